@@ -1,0 +1,38 @@
+# The two commands of the README:
+#   make demo   creates .venv, installs the project, runs the main job (writes out/)
+#   make test   same venv, runs the whole test suite
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+
+.PHONY: demo test bench catalog urdf lint clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	$(BIN)/python -m ipykernel install --sys-prefix --name python3 >/dev/null
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/pidpbc demo --out out/
+
+test: $(STAMP)
+	$(BIN)/python -m pytest
+
+bench: $(STAMP)
+	for f in benchmarks/bench_*.py; do $(BIN)/python $$f || exit 1; done
+
+catalog: $(STAMP)
+	$(BIN)/python scripts/make_catalog.py
+
+urdf: $(STAMP)
+	$(BIN)/python -m pidpbc_pin.models
+
+lint: $(STAMP)
+	$(BIN)/python -m pip install --quiet ruff
+	$(BIN)/ruff check pidpbc_pin tests benchmarks scripts
+
+clean:
+	rm -rf $(VENV) out build *.egg-info

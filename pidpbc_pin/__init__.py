@@ -1,0 +1,75 @@
+"""pidpbc_pin: PID passivity-based control of underactuated robots from any URDF.
+
+Implements Romero, Donaire, Ortega (and Borja), *Global stabilisation of underactuated
+mechanical systems via PID passivity-based control*, Automatica 2018, on Pinocchio:
+
+>>> import pidpbc_pin as pp
+>>> robot = pp.load_model("cart_pendulum_incline")
+>>> robot.coordinate_names
+('pendulum', 'cart')
+>>> pp.check_assumptions(robot, samples=32, seed=0).in_class
+True
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from .errors import (
+    ActuationError,
+    ConfigurationError,
+    EquilibriumError,
+    GainError,
+    NotInClassError,
+    PidPbcError,
+    SimulationError,
+    URDFError,
+)
+from .robot import Robot, Spring
+
+__version__ = "0.1.0"
+
+# Public names defined in submodules that are imported on first use, so that
+# ``import pidpbc_pin`` stays cheap (and never imports meshcat or matplotlib).
+_LAZY = {
+    "AssumptionReport": "assumptions",
+    "AssumptionResult": "assumptions",
+    "check_assumptions": "assumptions",
+    "load_model": "models",
+    "bundled_models": "models",
+    "Gains": "controller",
+    "PIDPBC": "controller",
+    "simulate": "simulate",
+    "Trajectory": "simulate",
+}
+
+__all__ = sorted(
+    [
+        "ActuationError",
+        "ConfigurationError",
+        "EquilibriumError",
+        "GainError",
+        "NotInClassError",
+        "PidPbcError",
+        "Robot",
+        "SimulationError",
+        "Spring",
+        "URDFError",
+        "__version__",
+        *_LAZY,
+    ]
+)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        value = getattr(module, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pidpbc_pin' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

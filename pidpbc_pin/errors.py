@@ -1,0 +1,154 @@
+"""Exceptions raised by pidpbc_pin.
+
+Every error the library raises on bad input derives from :class:`PidPbcError`, and also
+from the built-in type that fits (``ValueError``, ``FileNotFoundError``...), so callers can
+catch either. Subclasses carry structured fields and build their own message.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+__all__ = [
+    "ActuationError",
+    "ConfigurationError",
+    "EquilibriumError",
+    "GainError",
+    "NotInClassError",
+    "PidPbcError",
+    "SimulationError",
+    "URDFError",
+]
+
+
+class PidPbcError(Exception):
+    """Base class of every error raised by pidpbc_pin."""
+
+
+class URDFError(PidPbcError, ValueError):
+    """The robot description cannot be loaded or is outside what the library handles.
+
+    Attributes:
+        source: file path or a short description of the XML string.
+        reason: what is wrong.
+        joint: offending joint name, if any.
+        link: offending link name, if any.
+    """
+
+    def __init__(
+        self,
+        reason: str,
+        source: str | None = None,
+        joint: str | None = None,
+        link: str | None = None,
+    ) -> None:
+        self.reason = reason
+        self.source = source
+        self.joint = joint
+        self.link = link
+        where = f" ({source})" if source else ""
+        super().__init__(f"{reason}{where}")
+
+
+class URDFFileNotFound(URDFError, FileNotFoundError):
+    """The URDF path does not exist."""
+
+    def __init__(self, path: str) -> None:
+        URDFError.__init__(self, f"URDF file not found: {path!r}", source=None)
+        self.path = path
+
+
+class ActuationError(PidPbcError, ValueError):
+    """The set of actuated joints is invalid.
+
+    Attributes:
+        reason: what is wrong.
+        valid_joints: names of the joints that can be actuated.
+    """
+
+    def __init__(self, reason: str, valid_joints: Sequence[str] = ()) -> None:
+        self.reason = reason
+        self.valid_joints = tuple(valid_joints)
+        msg = reason
+        if self.valid_joints:
+            msg += "; valid joints are: " + ", ".join(repr(j) for j in self.valid_joints)
+        super().__init__(msg)
+
+
+class ConfigurationError(PidPbcError, ValueError):
+    """A configuration or velocity vector has the wrong shape or non-finite entries."""
+
+
+class NotInClassError(PidPbcError, ValueError):
+    """The robot fails an assumption that the requested operation needs.
+
+    Attributes:
+        assumption: label of the failed assumption ("A2", "A8", ...).
+        residual: relative residual measured.
+        tolerance: tolerance it was compared with.
+        worst_q: configuration where the residual is largest (``None`` if structural).
+    """
+
+    def __init__(
+        self,
+        assumption: str,
+        residual: float,
+        tolerance: float,
+        worst_q: Iterable[float] | None = None,
+        detail: str = "",
+    ) -> None:
+        self.assumption = assumption
+        self.residual = float(residual)
+        self.tolerance = float(tolerance)
+        self.worst_q = None if worst_q is None else np.asarray(worst_q, dtype=float)
+        msg = (
+            f"assumption {assumption} fails: residual {self.residual:.3g} > tolerance "
+            f"{self.tolerance:.3g}"
+        )
+        if self.worst_q is not None:
+            msg += " at q = " + np.array2string(self.worst_q, precision=4, separator=", ")
+        if detail:
+            msg += f" ({detail})"
+        super().__init__(msg)
+
+
+class GainError(PidPbcError, ValueError):
+    """Controller gains are invalid or make the control law singular."""
+
+
+class EquilibriumError(PidPbcError, ValueError):
+    """The requested equilibrium is not assignable (Prop. 2: grad V_u(q_u*) must vanish).
+
+    Attributes:
+        residual: |grad V_u(q_u*)|.
+        tolerance: tolerance it was compared with.
+        nearest: nearest assignable q_u* found, or ``None``.
+    """
+
+    def __init__(
+        self,
+        reason: str,
+        residual: float | None = None,
+        tolerance: float | None = None,
+        nearest: Iterable[float] | None = None,
+    ) -> None:
+        self.reason = reason
+        self.residual = residual
+        self.tolerance = tolerance
+        self.nearest = None if nearest is None else np.asarray(nearest, dtype=float)
+        msg = reason
+        if residual is not None:
+            msg += f": |grad V_u(q_u*)| = {residual:.3g}"
+            if tolerance is not None:
+                msg += f" > tolerance {tolerance:.3g}"
+        if self.nearest is not None:
+            msg += "; nearest assignable q_u* = " + np.array2string(
+                self.nearest, precision=6, separator=", "
+            )
+        super().__init__(msg)
+
+
+class SimulationError(PidPbcError, RuntimeError):
+    """A closed-loop simulation cannot be started or run."""
