@@ -1,0 +1,702 @@
+"""The PID passivity-based controller of Romero, Donaire, Ortega (2018), for any robot of the class.
+
+Everything here is computed generically from Pinocchio's M, C and grad V through
+:class:`~pidpbc_pin.robot.Robot`; nothing is specialised by hand.
+
+The PID acts on the weighted sum of the two passive outputs of Prop. 1 (eq. yd, yd1),
+
+.. math::
+
+    y_d = k_a y_a + k_u y_u = k_a \\dot q_a + (k_a - k_u)\\, m_{aa}^{-1} m_{au}(q_u) \\dot q_u
+        =: \\Gamma(q_u) \\dot q,
+
+    k_e u = -(K_P y_d + K_I z_1 + K_D \\dot y_d), \\qquad \\dot z_1 = y_d,
+    \\qquad u = \\tau - \\nabla V_a(q_a)   \\quad\\text{(eq. pidcon1, utau)}.
+
+**Exact derivative term.** Along the dynamics :math:`M \\ddot q = G\\tau - C\\dot q - \\nabla V`,
+:math:`\\dot y_d = \\Gamma M^{-1} G u + \\Gamma \\ddot q_0 + \\dot\\Gamma \\dot q`, where
+:math:`\\ddot q_0` is the acceleration with :math:`u = 0`. Hence the well-posed law (eq. bark)
+
+.. math::
+
+    K(q_u)\\, u = -K_P y_d - K_I z_1 - S(q, \\dot q), \\qquad
+    K = k_e I_m + K_D \\Gamma M^{-1} G, \\qquad S = K_D (\\Gamma \\ddot q_0 + \\dot\\Gamma \\dot q).
+
+With the block inverse of M one finds
+:math:`\\Gamma M^{-1} G = k_a m_{aa}^{-1} + k_u m_{aa}^{-1} m_{au} (m^s_{uu})^{-1} m_{au}^\\top m_{aa}^{-1}`,
+which is eq. bark0; S equals eq. bfS (both cross-checked in the tests). :math:`\\dot\\Gamma` uses
+:math:`\\dot M = C + C^\\top` (Pinocchio's Christoffel-based C), so no numerical
+differentiation is involved anywhere.
+
+**Without cancellation of V_a** (Prop. 4, needs A8: :math:`V_a = s_a^\\top q_a + c_0`) the PID
+acts on :math:`\\tau` itself, :math:`\\ddot q_0` keeps the whole :math:`\\nabla V`, and the
+equilibrium :math:`\\tau = s_a` at rest requires the integrator to settle at
+:math:`z_1^\\star = -k_e K_I^{-1} s_a` instead of 0; the initial condition of eq. z10 is shifted
+by that constant so that the closed loop still regulates to exactly :math:`q^\\star`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError
+from .robot import Robot
+
+__all__ = ["EQUILIBRIUM_TOLERANCE", "Gains", "PIDPBC"]
+
+#: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. nabvu1).
+EQUILIBRIUM_TOLERANCE = 1e-8
+
+#: Relative threshold under which |det K(q_u)| counts as singular in :meth:`PIDPBC.torque`.
+SINGULAR_GAIN_TOLERANCE = 1e-12
+
+
+def _as_matrix(name: str, value: Any, m: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(m)
+    if arr.shape != (m, m):
+        raise GainError(f"gain {name} has shape {arr.shape}; expected a scalar or ({m}, {m})")
+    if not np.all(np.isfinite(arr)):
+        raise GainError(f"gain {name} has non-finite entries")
+    if not np.allclose(arr, arr.T, rtol=0, atol=1e-12 * max(1.0, float(np.abs(arr).max()))):
+        raise GainError(f"gain {name} must be symmetric")
+    return arr
+
+
+@dataclass(frozen=True)
+class Gains:
+    """Gains of the PID-PBC (eq. pidcon1, yd).
+
+    Attributes:
+        ke: the (sign-indefinite) gain k_e multiplying u, nonzero.
+        ka: weight k_a of the passive output y_a, nonzero.
+        ku: weight k_u of the passive output y_u, nonzero, different from ka.
+        KP: proportional gain, scalar or (m, m), symmetric positive definite.
+        KI: integral gain, scalar or (m, m), symmetric positive definite.
+        KD: derivative gain, scalar or (m, m), symmetric positive semi-definite.
+
+    Scalars for KP, KI, KD mean that multiple of the identity.
+    """
+
+    ke: float
+    ka: float
+    ku: float
+    KP: Any = 1.0
+    KI: Any = 1.0
+    KD: Any = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("ke", "ka", "ku"):
+            val = getattr(self, name)
+            try:
+                fval = float(val)
+            except (TypeError, ValueError) as exc:
+                raise GainError(f"gain {name} must be a real number, got {val!r}") from exc
+            if not np.isfinite(fval) or fval == 0.0:
+                raise GainError(f"gain {name} must be finite and nonzero, got {val!r}")
+            object.__setattr__(self, name, fval)
+        if self.ka == self.ku:
+            raise GainError(
+                f"gains ka and ku must differ (ka = ku = {self.ka}): then y_d = ka qdot_a and "
+                "the unactuated coordinates drop out of the controller"
+            )
+
+    def matrices(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(KP, KI, KD) as (m, m) arrays, validated (KP, KI > 0, KD >= 0)."""
+        KP = _as_matrix("KP", self.KP, m)
+        KI = _as_matrix("KI", self.KI, m)
+        KD = _as_matrix("KD", self.KD, m)
+        for name, mat, strict in (("KP", KP, True), ("KI", KI, True), ("KD", KD, False)):
+            w = np.linalg.eigvalsh(mat)
+            scale = max(1.0, float(np.abs(w).max()))
+            if strict and w[0] <= 0.0:
+                raise GainError(
+                    f"gain {name} must be positive definite (smallest eigenvalue {w[0]:.3g})"
+                )
+            if not strict and w[0] < -1e-12 * scale:
+                raise GainError(
+                    f"gain {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
+                )
+        return KP, KI, KD
+
+    def replace(self, **changes: Any) -> Gains:
+        """A copy with some gains changed (for gain sweeps)."""
+        values = {k: getattr(self, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")}
+        values.update(changes)
+        return Gains(**values)
+
+
+@dataclass(frozen=True)
+class _Terms:
+    """Dynamic terms at one state, in the paper's order."""
+
+    M: np.ndarray
+    C: np.ndarray
+    grad_V: np.ndarray
+    X: np.ndarray  # m_aa^-1 m_au, (m, s)
+
+
+class PIDPBC:
+    """The PID-PBC of Romero et al. 2018 for a robot of the class.
+
+    Args:
+        robot: a robot passing A1-A4 and A6 (checked on construction unless
+            ``check_class=False``).
+        gains: the :class:`Gains`.
+        q_star: desired equilibrium (n,), paper order (q_u*, q_a*); q_u* must satisfy
+            grad V_u(q_u*) = 0 (eq. nabvu1), q_a* is arbitrary.
+        cancel_potential: True: the preliminary feedback u = tau - grad V_a (eq. utau) of
+            Prop. 3; False: no cancellation (Prop. 4), which requires A8.
+        derivative: "exact" (eq. bark, the derivative evaluated exactly) or "filtered"
+            (eq. appdif, an approximate differentiator with constants (a, b)).
+        derivative_filter: (a, b) [1/s] of eq. appdif: the derivative is a (y_d - z_2) with
+            dz_2/dt = b (y_d - z_2), i.e. the transfer a p / (p + b); a = b gives unit gain
+            at low frequency.
+        check_class: run :func:`~pidpbc_pin.check_assumptions` first and raise
+            :class:`~pidpbc_pin.NotInClassError` if the robot is outside the class.
+        equilibrium_tol: relative tolerance for eq. nabvu1.
+
+    Raises:
+        NotInClassError: robot outside the class, or A8 fails when cancel_potential=False.
+        EquilibriumError: q_u* is not assignable; the message gives the residual and the
+            nearest assignable q_u* found.
+        GainError: invalid gains, or K(q_u*) singular (A5 fails at the equilibrium).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        gains: Gains,
+        q_star: Any,
+        cancel_potential: bool = True,
+        derivative: str = "exact",
+        *,
+        derivative_filter: tuple[float, float] = (100.0, 100.0),
+        check_class: bool = True,
+        equilibrium_tol: float = EQUILIBRIUM_TOLERANCE,
+        _report: Any = None,
+    ) -> None:
+        if not isinstance(robot, Robot):
+            raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
+        if not isinstance(gains, Gains):
+            raise GainError(f"gains must be a pidpbc_pin.Gains, got {type(gains).__name__}")
+        if derivative not in ("exact", "filtered"):
+            raise ConfigurationError(
+                f"derivative must be 'exact' or 'filtered', got {derivative!r}"
+            )
+        self.robot = robot
+        self.gains = gains
+        self.cancel_potential = bool(cancel_potential)
+        self.derivative = derivative
+        n, s, m = robot.n, robot.s, robot.m
+        self._n, self._s, self._m = n, s, m
+        self.KP, self.KI, self.KD = gains.matrices(m)
+        for mat in (self.KP, self.KI, self.KD):
+            mat.setflags(write=False)
+        a, b = (float(x) for x in derivative_filter)
+        if not (a > 0 and b > 0 and np.isfinite(a) and np.isfinite(b)):
+            raise GainError(f"derivative_filter (a, b) must be positive, got {derivative_filter!r}")
+        self.filter_a, self.filter_b = a, b
+        self.equilibrium_tol = float(equilibrium_tol)
+
+        self.report = _report
+        if check_class and self.report is None:
+            from .assumptions import check_assumptions
+
+            self.report = check_assumptions(robot, samples=64, seed=0)
+        if check_class:
+            self.report.raise_if_not_in_class()
+            if not self.cancel_potential:
+                a8 = self.report["A8"]
+                if not a8.holds:
+                    raise NotInClassError(
+                        "A8",
+                        a8.residual,
+                        a8.tolerance,
+                        a8.worst_q,
+                        "the variant without cancellation of V_a (Prop. 4) needs an affine "
+                        "V_a(q_a); use cancel_potential=True",
+                    )
+
+        q_star = robot._check_vector(q_star, "q_star")
+        self._check_equilibrium(q_star)
+        self.q_star = q_star.copy()
+        self.q_star.setflags(write=False)
+        self._VN_star = robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
+        # grad V_a at the equilibrium: s_a under A8 (constant).
+        self._s_a = robot.potential_gradient(q_star)[s:].copy()
+        if self.cancel_potential:
+            self._z1_eq = np.zeros(m)
+        else:
+            self._z1_eq = -gains.ke * np.linalg.solve(self.KI, self._s_a)
+        self._z1_eq.setflags(write=False)
+        self._G = np.vstack([np.zeros((s, m)), np.eye(m)])
+        if self.derivative == "exact":
+            detK = self.det_gain(q_star)
+            if abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m:
+                raise GainError(
+                    f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
+                    "equilibrium (A5 fails); change ke, ka, ku or KD"
+                )
+
+    # ------------------------------------------------------------------ basics
+    def __repr__(self) -> str:
+        g = self.gains
+        return (
+            f"PIDPBC({self.robot.name!r}, ke={g.ke:g}, ka={g.ka:g}, ku={g.ku:g}, "
+            f"q_star={np.array2string(self.q_star, precision=4)}, "
+            f"cancel_potential={self.cancel_potential}, derivative={self.derivative!r})"
+        )
+
+    @property
+    def z1_equilibrium(self) -> np.ndarray:
+        """Integrator value at the equilibrium: 0, or -k_e K_I^-1 s_a without cancellation."""
+        return self._z1_eq
+
+    def _check_equilibrium(self, q_star: np.ndarray) -> None:
+        robot = self.robot
+        s = robot.s
+        grad = robot.potential_gradient(q_star)[:s]
+        scale = self._gradient_scale()
+        residual = float(np.linalg.norm(grad))
+        if residual <= self.equilibrium_tol * scale:
+            return
+        nearest = self._nearest_equilibrium(q_star)
+        raise EquilibriumError(
+            f"q_u* = {np.array2string(q_star[:s], precision=6)} is not an assignable "
+            "equilibrium (Prop. 2 needs grad V_u(q_u*) = 0)",
+            residual=residual,
+            tolerance=self.equilibrium_tol * scale,
+            nearest=nearest,
+        )
+
+    def _gradient_scale(self) -> float:
+        robot = self.robot
+        lo, hi = robot.default_domain()
+        rng = np.random.default_rng(0)
+        vals = [np.linalg.norm(robot.potential_gradient(rng.uniform(lo, hi))) for _ in range(16)]
+        return max(max(vals), 1e-12)
+
+    def _nearest_equilibrium(self, q_star: np.ndarray) -> np.ndarray | None:
+        from scipy.optimize import root
+
+        robot = self.robot
+        s = robot.s
+        qa = q_star[s:]
+
+        def fun(qu: np.ndarray) -> np.ndarray:
+            return robot.potential_gradient(np.concatenate([qu, qa]))[:s]
+
+        def jac(qu: np.ndarray) -> np.ndarray:
+            return robot.potential_hessian(np.concatenate([qu, qa]))[:s, :s]
+
+        try:
+            sol = root(fun, q_star[:s], jac=jac, method="hybr")
+        except Exception:  # pragma: no cover - scipy failure modes
+            return None
+        if sol.success and np.linalg.norm(fun(sol.x)) <= self.equilibrium_tol * self._gradient_scale():
+            return np.asarray(sol.x)
+        return None
+
+    # ------------------------------------------------------------------ dynamic terms
+    def _terms(self, q: np.ndarray, v: np.ndarray) -> _Terms:
+        robot = self.robot
+        model, data = robot.model, robot.data
+        qp = robot._configuration(q)
+        M = pin.crba(model, data, qp)
+        M = np.triu(M) + np.triu(M, 1).T
+        C = np.array(pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v)))
+        M = robot._perm_matrix(M)
+        C = robot._perm_matrix(C)
+        grad_V = robot._potential_gradient(q, qp)
+        s = self._s
+        X = np.linalg.solve(M[s:, s:], M[s:, :s])
+        return _Terms(M, C, grad_V, X)
+
+    def _gamma(self, X: np.ndarray) -> np.ndarray:
+        g = self.gains
+        return np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(self._m)])
+
+    def y_d(self, q: Any, v: Any) -> np.ndarray:
+        """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. yd1), (m,)."""
+        q = self.robot._check_vector(q)
+        v = self.robot._check_vector(v, "v")
+        X = self.robot.coupling_matrix(q)
+        return self._gamma(X) @ v
+
+    def _K(self, M: np.ndarray, X: np.ndarray) -> np.ndarray:
+        s = self._s
+        Minv_G = np.linalg.solve(M, self._G)
+        return self.gains.ke * np.eye(self._m) + self.KD @ (self._gamma(X) @ Minv_G)
+
+    def nonlinear_gain(self, q: Any) -> np.ndarray:
+        """K(q_u) of eq. bark0, (m, m).
+
+        .. math::
+
+            K = k_e I_m + k_a K_D m_{aa}^{-1}
+                + k_u K_D m_{aa}^{-1} m_{au} (m^s_{uu})^{-1} m_{au}^\\top m_{aa}^{-1},
+
+        computed as :math:`k_e I + K_D \\Gamma M^{-1} G` (the same matrix; both are tested).
+        """
+        q = self.robot._check_vector(q)
+        M = self.robot.mass_matrix(q)
+        s = self._s
+        X = np.linalg.solve(M[s:, s:], M[s:, :s])
+        return self._K(M, X)
+
+    def det_gain(self, q: Any) -> float:
+        """det K(q_u): A5 asks it to stay away from 0."""
+        return float(np.linalg.det(self.nonlinear_gain(q)))
+
+    def _drift(self, q: np.ndarray, v: np.ndarray, t: _Terms) -> tuple[np.ndarray, np.ndarray]:
+        """(S, Gamma) at the state: S of eq. bfS (or its Prop. 4 counterpart)."""
+        s = self._s
+        g = self.gains
+        # acceleration with u = 0: with cancellation tau = grad V_a, so the actuated rows of
+        # grad V drop out; without, the whole grad V acts.
+        rhs = -t.C @ v
+        if self.cancel_potential:
+            rhs[:s] -= t.grad_V[:s]
+        else:
+            rhs -= t.grad_V
+        qdd0 = np.linalg.solve(t.M, rhs)
+        Gam = self._gamma(t.X)
+        Mdot = t.C + t.C.T
+        m_aa = t.M[s:, s:]
+        # d/dt (m_aa^-1 m_au) = m_aa^-1 (mdot_au - mdot_aa m_aa^-1 m_au)
+        Xdot = np.linalg.solve(m_aa, Mdot[s:, :s] - Mdot[s:, s:] @ t.X)
+        Gdot_v = (g.ka - g.ku) * (Xdot @ v[:s])
+        S = self.KD @ (Gam @ qdd0 + Gdot_v)
+        return S, Gam
+
+    def derivative_drift(self, q: Any, v: Any) -> np.ndarray:
+        """S(q, qdot) of eq. bfS: the part of K_D dy_d/dt that does not depend on u, (m,)."""
+        q = self.robot._check_vector(q)
+        v = self.robot._check_vector(v, "v")
+        S, _ = self._drift(q, v, self._terms(q, v))
+        return S
+
+    def input_u(self, q: Any, tau: Any) -> np.ndarray:
+        """The PID's input signal: u = tau - grad V_a(q_a) (eq. utau), or tau (Prop. 4)."""
+        tau = np.asarray(tau, dtype=float)
+        if not self.cancel_potential:
+            return tau.copy()
+        return tau - self.robot.potential_gradient(q)[self._s :]
+
+    # ------------------------------------------------------------------ the control law
+    def torque(self, q: Any, v: Any, z1: Any, z2: Any = None) -> np.ndarray:
+        """Actuated forces tau (m,) [N] or [N m] of the PID-PBC.
+
+        ``derivative="exact"``: solves :math:`K(q_u) u = -K_P y_d - K_I z_1 - S` (eq. bark),
+        then :math:`\\tau = u + \\nabla V_a` (or :math:`\\tau = u` without cancellation).
+        ``derivative="filtered"``: :math:`k_e u = -K_P y_d - K_I z_1 - K_D a (y_d - z_2)`
+        (eq. appdif), z2 required.
+
+        Raises:
+            GainError: K(q_u) singular at this state (A5 violated), naming q and det K.
+        """
+        robot = self.robot
+        q = robot._check_vector(q)
+        v = robot._check_vector(v, "v")
+        z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
+        return self._torque(q, v, z1, None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m))
+
+    def _torque(self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None) -> np.ndarray:
+        s = self._s
+        g = self.gains
+        t = self._terms(q, v)
+        if self.derivative == "filtered":
+            if z2 is None:
+                raise ConfigurationError("derivative='filtered' needs the filter state z2")
+            yd = self._gamma(t.X) @ v
+            u = -(self.KP @ yd + self.KI @ z1 + self.KD @ (self.filter_a * (yd - z2))) / g.ke
+        else:
+            S, Gam = self._drift(q, v, t)
+            yd = Gam @ v
+            K = self._K(t.M, t.X)
+            detK = np.linalg.det(K)
+            if not np.isfinite(detK) or abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(g.ke) ** self._m:
+                raise GainError(
+                    f"K(q_u) is singular at q = {np.array2string(q, precision=4)} "
+                    f"(det K = {detK:.3g}): A5 fails there"
+                )
+            u = np.linalg.solve(K, -self.KP @ yd - self.KI @ z1 - S)
+        if self.cancel_potential:
+            return u + t.grad_V[s:]
+        return u
+
+    def controller_rates(
+        self, q: Any, v: Any, z1: Any, z2: Any = None
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(dz1/dt, dz2/dt): dz1/dt = y_d (eq. pidcon1), dz2/dt = b (y_d - z2) (eq. appdif)."""
+        yd = self.y_d(q, v)
+        if self.derivative == "filtered":
+            if z2 is None:
+                raise ConfigurationError("derivative='filtered' needs the filter state z2")
+            return yd, self.filter_b * (yd - np.asarray(z2, dtype=float))
+        return yd, None
+
+    # ------------------------------------------------------------------ equilibrium assignment
+    def integrator_from_q(self, q: Any) -> np.ndarray:
+        """Static form of the integrator (eq. z11 with z1(0) of eq. z10), (m,).
+
+        .. math::
+
+            z_1(q) = k_a (q_a - q_a^\\star) + (k_a - k_u) [V_N(q_u) - V_N(q_u^\\star)] + z_1^\\star,
+
+        with :math:`z_1^\\star = 0` with cancellation and :math:`-k_e K_I^{-1} s_a` without.
+        """
+        q = self.robot._check_vector(q)
+        s = self._s
+        g = self.gains
+        VN = self.robot.coupling_potential(q[:s])
+        return (
+            g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
+        )
+
+    def initial_integrator(self, q0: Any) -> np.ndarray:
+        """z1(0) of eq. z10 that assigns the equilibrium q* (Prop. 2), (m,).
+
+        Without cancellation of V_a the value is shifted by :math:`-k_e K_I^{-1} s_a`
+        (see :attr:`z1_equilibrium`).
+        """
+        return self.integrator_from_q(q0)
+
+    def initial_filter_state(self, q0: Any, v0: Any) -> np.ndarray | None:
+        """z2(0) = y_d(0) for the filtered derivative (the estimate starts at 0); else None."""
+        if self.derivative != "filtered":
+            return None
+        return self.y_d(q0, v0)
+
+    def static_torque(self, q: Any, v: Any, z2: Any = None) -> np.ndarray:
+        """Torque of the static state feedback where z1 = :meth:`integrator_from_q` (q)."""
+        return self.torque(q, v, self.integrator_from_q(q), z2)
+
+    def with_setpoint(self, q_star: Any) -> PIDPBC:
+        """The same controller for another equilibrium (validated; gains unchanged)."""
+        return PIDPBC(
+            self.robot,
+            self.gains,
+            q_star,
+            self.cancel_potential,
+            self.derivative,
+            derivative_filter=(self.filter_a, self.filter_b),
+            check_class=self.report is not None,
+            equilibrium_tol=self.equilibrium_tol,
+            _report=self.report,
+        )
+
+    def integrator_jump(self, q_star_new: Any) -> np.ndarray:
+        """Change of z1 at a set-point change q* -> q*' (m,).
+
+        The PID's equilibrium is fixed by the constant kappa of eq. z11, set once through
+        z1(0). A new set point therefore needs z1 to jump by
+
+        .. math::
+
+            \\Delta z_1 = -k_a (q_a^{\\star\\prime} - q_a^\\star)
+                - (k_a - k_u)[V_N(q_u^{\\star\\prime}) - V_N(q_u^\\star)]
+                + (z_1^{\\star\\prime} - z_1^\\star),
+
+        so that the integrator form keeps z1 = :meth:`integrator_from_q` of the new
+        controller (the static form needs no jump).
+        """
+        new = self.with_setpoint(q_star_new)
+        s = self._s
+        g = self.gains
+        return (
+            -g.ka * (new.q_star[s:] - self.q_star[s:])
+            - (g.ka - g.ku) * (new._VN_star - self._VN_star)
+            + (new._z1_eq - self._z1_eq)
+        )
+
+    # ------------------------------------------------------------------ Lyapunov terms
+    def desired_inertia(self, q: Any) -> np.ndarray:
+        """M_d(q_u) of eq. mdph, (n, n).
+
+        .. math::
+
+            M_d = \\begin{bmatrix} A & k_e k_a m_{au}^\\top + k_a(k_a-k_u) m_{au}^\\top m_{aa}^{-1} K_D
+            \\\\ k_e k_a m_{au} + k_a(k_a-k_u) K_D m_{aa}^{-1} m_{au} & k_e k_a m_{aa} + k_a^2 K_D
+            \\end{bmatrix},
+
+            A = k_e k_u m^s_{uu} + k_e k_a m_{au}^\\top m_{aa}^{-1} m_{au}
+                + (k_a-k_u)^2 m_{au}^\\top m_{aa}^{-1} K_D m_{aa}^{-1} m_{au}.
+        """
+        g = self.gains
+        m_uu, m_au, m_aa = self.robot.mass_blocks(q)
+        X = np.linalg.solve(m_aa, m_au)
+        mus = m_uu - m_au.T @ X
+        KD = self.KD
+        A = g.ke * g.ku * mus + g.ke * g.ka * (m_au.T @ X) + (g.ka - g.ku) ** 2 * (X.T @ KD @ X)
+        B = g.ke * g.ka * m_au + g.ka * (g.ka - g.ku) * (KD @ X)
+        D = g.ke * g.ka * m_aa + g.ka**2 * KD
+        return np.block([[A, B.T], [B, D]])
+
+    def desired_potential(self, q: Any) -> float:
+        """V_d(q) of eq. vdph [J-like units of k_e k_u V]:
+
+        .. math::
+
+            V_d = k_e k_u V_u(q_u) + \\tfrac12 \\| k_a (q_a - q_a^\\star)
+                  + (k_a - k_u)[V_N(q_u) - V_N(q_u^\\star)] \\|^2_{K_I}.
+        """
+        q = self.robot._check_vector(q)
+        s = self._s
+        g = self.gains
+        w = self.integrator_from_q(q) - self._z1_eq
+        return g.ke * g.ku * self.robot.unactuated_potential(q[:s]) + 0.5 * float(w @ self.KI @ w)
+
+    def lyapunov(self, q: Any, v: Any) -> float:
+        """H_d(q, qdot) = 1/2 qdot^T M_d qdot + V_d(q) (eq. tilhd with eq. vdph)."""
+        v = self.robot._check_vector(v, "v")
+        return 0.5 * float(v @ self.desired_inertia(q) @ v) + self.desired_potential(q)
+
+    def storage(self, q: Any, v: Any, z1: Any) -> float:
+        """U(q, qdot, z1) of eq. u; along the closed loop dU/dt = -|y_d|^2_{K_P} (eq. dotu).
+
+        .. math::
+
+            U = k_e [k_a H_a + k_u H_u] + \\tfrac12 \\|y_d\\|^2_{K_D} + \\tfrac12 \\|z_1\\|^2_{K_I}.
+
+        Without cancellation the storage functions of Prop. 4 (eq. newstofun1a/2a) are used,
+        with :math:`V_a(q_a) = V(0, q_a) - V(0, 0)` and :math:`V_0 = s_a^\\top V_N(q_u)` (see
+        docs/paper-notes.md on the sign of eq. V0); then U - H_d is a constant.
+        """
+        robot = self.robot
+        q = robot._check_vector(q)
+        v = robot._check_vector(v, "v")
+        z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
+        g = self.gains
+        H_u, H_a = robot.storage_functions(q, v)
+        if not self.cancel_potential:
+            s = self._s
+            V0 = float(self._s_a @ robot.coupling_potential(q[:s]))
+            H_u = H_u - V0
+            H_a = H_a + robot.actuated_potential(q[s:]) + V0
+        yd = self.y_d(q, v)
+        return (
+            g.ke * (g.ka * H_a + g.ku * H_u)
+            + 0.5 * float(yd @ self.KD @ yd)
+            + 0.5 * float(z1 @ self.KI @ z1)
+        )
+
+    # ------------------------------------------------------------------ gain conditions
+    def check_gains(self, samples: int = 256, domain: Any = None, seed: int = 0) -> Any:
+        """Check A5, A7 and the sign condition of Lemma 1 on seeded samples of a domain.
+
+        * **A5**: det K(q_u) keeps one sign and stays away from 0: residual
+          :math:`\\min |\\det K| / |k_e|^m` must exceed the tolerance and det K must not change
+          sign (a sign change means a zero crossing on a connected domain).
+        * **A7**: M_d(q_u) > 0 on every sample (residual: smallest eigenvalue over largest) and
+          V_d with an isolated minimum at q*: the Hessian at q*,
+          :math:`k_e k_u \\nabla^2 V_u(q_u^\\star) \\oplus 0 + J^\\top K_I J` with
+          :math:`J = [(k_a-k_u) m_{aa}^{-1} m_{au}(q_u^\\star),\\; k_a I]`, positive definite, and
+          V_d(q) > V_d(q*) on every sample.
+        * **Lemma 1**: sign(k_e) = sign(k_a) = sign(k_u) (eq. sigcon), which gives the
+          passivity (L2-stability) argument of Sec. 3.
+
+        Returns an :class:`~pidpbc_pin.AssumptionReport` (same form as the checker's).
+        """
+        from .assumptions import AssumptionReport, AssumptionResult, sample_domain
+
+        robot = self.robot
+        g = self.gains
+        s, m = self._s, self._m
+        qs, box = sample_domain(robot, samples, seed, domain)
+
+        results = []
+        # A5
+        if self.derivative == "filtered":
+            results.append(
+                AssumptionResult(
+                    "A5", "det K(q_u) != 0 (well-posedness)", True, 0.0, 0.0, None,
+                    "not needed: the filtered derivative (eq. appdif) has no K(q_u) to invert",
+                )
+            )
+        else:
+            dets = np.array([self.det_gain(q) for q in qs])
+            scale = abs(g.ke) ** m
+            margin = float(np.min(np.abs(dets)) / scale)
+            worst = qs[int(np.argmin(np.abs(dets)))]
+            same_sign = bool(np.all(dets > 0) or np.all(dets < 0))
+            tol = 1e-6
+            holds = same_sign and margin > tol
+            msg = (
+                f"det K in [{dets.min():.4g}, {dets.max():.4g}] on the samples; min |det K|/|ke|^m"
+                f" = {margin:.3g}"
+            )
+            if not same_sign:
+                msg += "; det K changes sign, so it crosses 0 inside the domain"
+            results.append(
+                AssumptionResult("A5", "det K(q_u) != 0 (well-posedness)", holds, margin, tol, worst, msg)
+            )
+        # A7: M_d > 0
+        ratios = []
+        for q in qs:
+            w = np.linalg.eigvalsh(self.desired_inertia(q))
+            ratios.append(w[0] / max(abs(w[-1]), 1e-300))
+        ratios_a = np.array(ratios)
+        i_worst = int(np.argmin(ratios_a))
+        md_ok = bool(ratios_a.min() > 0)
+        # A7: V_d isolated minimum at q*
+        X = robot.coupling_matrix(self.q_star)
+        J = np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(m)])
+        H = J.T @ self.KI @ J
+        Hv = robot.potential_hessian(self.q_star)
+        H[:s, :s] += g.ke * g.ku * Hv[:s, :s]
+        wH = np.linalg.eigvalsh(H)
+        hess_ok = bool(wH[0] > 1e-12 * max(abs(wH[-1]), 1e-300))
+        Vd_star = self.desired_potential(self.q_star)
+        Vd = np.array([self.desired_potential(q) for q in qs])
+        below = Vd < Vd_star - 1e-12 * max(1.0, abs(Vd_star))
+        vd_global = not bool(np.any(below))
+        holds7 = md_ok and hess_ok
+        msg7 = (
+            f"min eig(M_d)/max eig(M_d) = {ratios_a.min():.3g} over the samples; "
+            f"Hessian of V_d at q* has eigenvalues in [{wH[0]:.4g}, {wH[-1]:.4g}]"
+        )
+        if vd_global:
+            msg7 += "; V_d(q) > V_d(q*) on every sample"
+        else:
+            msg7 += f"; V_d(q) < V_d(q*) on {int(below.sum())} samples (minimum only local)"
+        worst7 = qs[i_worst] if not md_ok else (None if hess_ok else self.q_star.copy())
+        results.append(
+            AssumptionResult(
+                "A7",
+                "M_d(q_u) > 0 and V_d with an isolated minimum at q*",
+                holds7,
+                float(min(ratios_a.min(), wH[0] / max(abs(wH[-1]), 1e-300))),
+                0.0,
+                worst7,
+                msg7,
+            )
+        )
+        signs = {np.sign(g.ke), np.sign(g.ka), np.sign(g.ku)}
+        results.append(
+            AssumptionResult(
+                "Lemma1",
+                "sign(ke) = sign(ka) = sign(ku) (eq. sigcon, passivity of the loop)",
+                len(signs) == 1,
+                0.0 if len(signs) == 1 else 1.0,
+                0.0,
+                None,
+                f"ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}",
+            )
+        )
+        return AssumptionReport(
+            results=results,
+            samples=len(qs),
+            seed=seed,
+            domain=box,
+            robot_name=robot.name,
+            coordinate_names=robot.coordinate_names,
+            title="gain conditions",
+        )
+
