@@ -604,12 +604,15 @@ class PIDPBC:
 
         Returns an :class:`~pidpbc_pin.AssumptionReport` (same form as the checker's).
         """
-        from .assumptions import AssumptionReport, AssumptionResult, sample_domain
+        from .assumptions import AssumptionResult, _check_samples, _check_seed, _resolve_domain
 
         robot = self.robot
         g = self.gains
         s, m = self._s, self._m
-        qs, box = sample_domain(robot, samples, seed, domain)
+        samples = _check_samples(samples)
+        seed = _check_seed(seed)
+        box = _resolve_domain(robot, domain)
+        qs = np.random.default_rng(seed).uniform(box[0], box[1], size=(samples, robot.n))
 
         results = []
         # A5
@@ -618,6 +621,7 @@ class PIDPBC:
                 AssumptionResult(
                     "A5", "det K(q_u) != 0 (well-posedness)", True, 0.0, 0.0, None,
                     "not needed: the filtered derivative (eq. appdif) has no K(q_u) to invert",
+                    structural=True,
                 )
             )
         else:
@@ -635,7 +639,10 @@ class PIDPBC:
             if not same_sign:
                 msg += "; det K changes sign, so it crosses 0 inside the domain"
             results.append(
-                AssumptionResult("A5", "det K(q_u) != 0 (well-posedness)", holds, margin, tol, worst, msg)
+                AssumptionResult(
+                    "A5", "det K(q_u) != 0 (well-posedness)", holds, margin, tol, worst, msg,
+                    sense=">=",
+                )
             )
         # A7: M_d > 0
         ratios = []
@@ -676,6 +683,7 @@ class PIDPBC:
                 0.0,
                 worst7,
                 msg7,
+                sense=">=",
             )
         )
         signs = {np.sign(g.ke), np.sign(g.ka), np.sign(g.ku)}
@@ -688,15 +696,102 @@ class PIDPBC:
                 0.0,
                 None,
                 f"ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}",
+                structural=True,
             )
         )
-        return AssumptionReport(
-            results=results,
+        return GainReport(
+            results=tuple(results),
             samples=len(qs),
             seed=seed,
             domain=box,
             robot_name=robot.name,
             coordinate_names=robot.coordinate_names,
-            title="gain conditions",
+            controller=repr(self),
         )
+
+
+@dataclass(frozen=True)
+class GainReport:
+    """Result of :meth:`PIDPBC.check_gains`: A5, A7 and the sign condition of Lemma 1.
+
+    Attributes:
+        results: :class:`~pidpbc_pin.assumptions.AssumptionResult` for "A5", "A7", "Lemma1".
+        samples, seed, domain: the seeded samples of the box (lower, upper) they rest on.
+        robot_name, coordinate_names: the robot and its coordinate order.
+        controller: description of the controller checked.
+    """
+
+    results: tuple[Any, ...]
+    samples: int
+    seed: int
+    domain: tuple[np.ndarray, np.ndarray]
+    robot_name: str
+    coordinate_names: tuple[str, ...]
+    controller: str
+
+    def __getitem__(self, name: str) -> Any:
+        for r in self.results:
+            if r.name == name:
+                return r
+        raise KeyError(f"no condition {name!r}; checked: " + ", ".join(r.name for r in self.results))
+
+    def __iter__(self) -> Any:
+        return iter(self.results)
+
+    @property
+    def lyapunov_stable(self) -> bool:
+        """A5 and A7 hold on the samples: Prop. 3 gives a stable equilibrium."""
+        return bool(self["A5"].holds and self["A7"].holds)
+
+    def _footer(self) -> str:
+        lo, hi = self.domain
+        box = ", ".join(
+            f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(self.coordinate_names, lo, hi)
+        )
+        return (
+            f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if self.lyapunov_stable else 'no'}."
+            f"\nEvidence on {self.samples} seeded samples (seed {self.seed}) of the domain {box}; "
+            "not a proof."
+        )
+
+    def __str__(self) -> str:
+        lines = [f"Gain conditions of Romero et al. 2018 for {self.controller}"]
+        for r in self.results:
+            worst = "-" if r.worst_q is None else np.array2string(np.asarray(r.worst_q), precision=3)
+            lines.append(
+                f"  {r.name:<7} {'yes' if r.holds else 'NO ':<4} residual {r.residual:<10.3g} "
+                f"worst q {worst:<20} {r.message}"
+            )
+        return "\n".join(lines + ["", self._footer()])
+
+    def _repr_html_(self) -> str:
+        import html
+
+        esc = html.escape
+        rows = "".join(
+            f"<tr><td title='{esc(r.description)}'>{esc(r.name)}</td>"
+            f"<td style='color:{'#1a7f37' if r.holds else '#cf222e'}'>{'yes' if r.holds else 'no'}</td>"
+            f"<td>{r.residual:.3g}</td><td>{esc(r.message)}</td></tr>"
+            for r in self.results
+        )
+        foot = "".join(f"<p>{esc(x)}</p>" for x in self._footer().split("\n"))
+        return (
+            f"<div class='pidpbc-gains'><p>Gain conditions for {esc(self.controller)}</p>"
+            "<table><thead><tr><th>condition</th><th>holds</th><th>residual</th><th>message"
+            f"</th></tr></thead><tbody>{rows}</tbody></table>{foot}</div>"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary."""
+        lo, hi = self.domain
+        return {
+            "controller": self.controller,
+            "robot": self.robot_name,
+            "coordinates": list(self.coordinate_names),
+            "samples": self.samples,
+            "seed": self.seed,
+            "domain": {"lower": [float(x) for x in lo], "upper": [float(x) for x in hi]},
+            "lyapunov_stable": self.lyapunov_stable,
+            "results": [r.to_dict() for r in self.results],
+        }
 

@@ -1,0 +1,307 @@
+"""The ``pidpbc`` command.
+
+::
+
+    pidpbc check URDF --actuated J [J ...] [--samples N] [--seed S] [--json]
+    pidpbc simulate URDF --actuated J [J ...] --gains ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1 \\
+        --q-star Q [Q ...] --q0 Q [Q ...] --t-final T --out DIR
+    pidpbc demo [--out DIR]
+
+``URDF`` is a path to a ``.urdf`` file or the name of a bundled model
+(``pidpbc check cart_pendulum_incline``). Exit codes: 0 success (``check``: in class),
+1 not in class / simulation did not succeed, 2 bad input (the error's message, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import PidPbcError
+
+__all__ = ["main"]
+
+EXIT_OK, EXIT_NOT_IN_CLASS, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Usage(PidPbcError, ValueError):
+    """Bad command-line arguments."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> Any:  # exit code 2 with a one-line message
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+# ---------------------------------------------------------------------------- helpers
+class _Progress:
+    """A one-line progress bar on stderr for long simulations (silent when not a TTY
+    unless forced)."""
+
+    def __init__(self, label: str, enabled: bool) -> None:
+        self.label = label
+        self.enabled = enabled
+        self._last = -1
+
+    def __call__(self, t: float, t_final: float) -> None:
+        if not self.enabled:
+            return
+        frac = min(max(t / t_final, 0.0), 1.0) if t_final > 0 else 1.0
+        pct = int(100 * frac)
+        if pct == self._last:
+            return
+        self._last = pct
+        width = 30
+        bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
+        sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% t = {t:6.2f} s")
+        if pct == 100:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
+    from . import models
+    from .robot import Robot
+
+    if urdf in models.bundled_models() and not os.path.exists(urdf):
+        robot = models.load_model(urdf)
+        if actuated and tuple(actuated) != robot.actuated_joints:
+            robot = Robot.from_urdf(
+                robot.urdf_xml, actuated, gravity=robot.gravity, springs=robot.springs,
+                name=robot.name,
+            )
+        return robot
+    return Robot.from_urdf(urdf, actuated)
+
+
+def _parse_gains(text: str) -> Any:
+    from .controller import Gains
+
+    values: dict[str, float] = {}
+    for item in text.split(","):
+        if not item.strip():
+            continue
+        if "=" not in item:
+            raise _Usage(f"--gains expects name=value pairs separated by commas, got {item!r}")
+        key, val = (x.strip() for x in item.split("=", 1))
+        if key not in ("ke", "ka", "ku", "KP", "KI", "KD"):
+            raise _Usage(f"unknown gain {key!r} in --gains; expected ke, ka, ku, KP, KI, KD")
+        try:
+            values[key] = float(val)
+        except ValueError as exc:
+            raise _Usage(f"gain {key} = {val!r} is not a number") from exc
+    missing = [k for k in ("ke", "ka", "ku") if k not in values]
+    if missing:
+        raise _Usage("--gains must give " + ", ".join(missing))
+    return Gains(**values)
+
+
+def _vector(values: Sequence[float] | None, n: int, what: str, default: Any = None) -> np.ndarray:
+    if values is None:
+        if default is None:
+            raise _Usage(f"{what} is required ({n} numbers)")
+        return np.asarray(default, dtype=float)
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != (n,):
+        raise _Usage(f"{what} has {arr.size} numbers; expected {n}")
+    return arr
+
+
+def _write_outputs(traj: Any, out: Path, stem: str, progress: bool) -> list[Path]:
+    """Plots (PNG), the HTML animation and the trajectory (NPZ and CSV)."""
+    from .viz import meshcat as viz_meshcat
+    from .viz import plots
+
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    fig = plots.plot_trajectory(traj)
+    path = out / f"{stem}_trajectory.png"
+    plots.save_figure(fig, path)
+    written.append(path)
+    fig = plots.plot_lyapunov(traj)
+    path = out / f"{stem}_lyapunov.png"
+    plots.save_figure(fig, path)
+    written.append(path)
+    path = out / f"{stem}.html"
+    viz_meshcat.save_html(traj, path)
+    written.append(path)
+    path = out / f"{stem}.npz"
+    traj.save_npz(path)
+    written.append(path)
+    path = out / f"{stem}.csv"
+    traj.to_csv(path)
+    written.append(path)
+    return written
+
+
+def _summary(traj: Any) -> str:
+    err = traj.final_error()
+    ts = traj.segments()[-1].settling_time(reference="peak")
+    return (
+        f"status {traj.status}; settling time (2 % of peak error, last set point) {ts:.3f} s; "
+        "final error "
+        + ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err))
+    )
+
+
+# ---------------------------------------------------------------------------- commands
+def _cmd_check(args: argparse.Namespace) -> int:
+    from .assumptions import check_assumptions
+
+    robot = _load_robot(args.urdf, args.actuated)
+    report = check_assumptions(robot, samples=args.samples, seed=args.seed)
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=2))
+    else:
+        print(report)
+    return EXIT_OK if report.in_class else EXIT_NOT_IN_CLASS
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .controller import PIDPBC
+    from .simulate import simulate
+
+    robot = _load_robot(args.urdf, args.actuated)
+    gains = _parse_gains(args.gains)
+    q_star = _vector(args.q_star, robot.n, "--q-star")
+    q0 = _vector(args.q0, robot.n, "--q0", default=q_star)
+    v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
+    derivative = "filtered" if args.filtered else "exact"
+    kw: dict[str, Any] = {}
+    if args.filtered:
+        kw["derivative_filter"] = tuple(args.filtered)
+    ctrl = PIDPBC(robot, gains, q_star, cancel_potential=not args.no_cancel,
+                  derivative=derivative, **kw)
+    setpoints = []
+    for spec in args.setpoint or []:
+        t_s, *rest = spec
+        setpoints.append((t_s, _vector(rest, robot.n, "--setpoint q*")))
+    traj = simulate(
+        ctrl, q0, v0, t_final=args.t_final, setpoints=setpoints,
+        control_period=args.control_period,
+        progress=_Progress("simulate", not args.quiet),
+    )
+    files = _write_outputs(traj, Path(args.out), robot.name, not args.quiet)
+    print(f"{robot.name}: {_summary(traj)}")
+    if traj.message:
+        print(traj.message)
+    for f in files:
+        print(f"wrote {f}")
+    return EXIT_OK if traj.success else EXIT_NOT_IN_CLASS
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    """The paper's Sec. 6.2 example end to end, on the bundled inclined cart-pendulum."""
+    from .assumptions import check_assumptions
+    from .controller import PIDPBC, Gains
+    from .models import load_model
+    from .simulate import simulate
+
+    out = Path(args.out)
+    robot = load_model("cart_pendulum_incline")
+    print("== Assumption report (Romero et al. 2018, A1-A4, A6, A8, A9)")
+    print(check_assumptions(robot, samples=args.samples, seed=0))
+    gains = Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+    q0 = np.array([np.deg2rad(20.0), -0.6])
+    q_star = np.array([0.0, 0.0])
+    setpoints = [(5.0, np.array([0.0, -0.3]))]
+    print("\n== Sec. 6.2: gains ke = 5, ka = 50, ku = -500, KP = 1, KI = 2, KD = 0.1;")
+    print("   q(0) = (20 deg, -0.6 m); q_a* = 0 m on (0, 5) s, -0.3 m on (5, 10) s")
+    status = EXIT_OK
+    for cancel, stem in ((False, "demo_prop4"), (True, "demo_prop3")):
+        ctrl = PIDPBC(robot, gains, q_star, cancel_potential=cancel)
+        if cancel is False:
+            op = ctrl.check_gains(samples=args.samples,
+                                  domain={"pendulum": (np.deg2rad(-20.0), np.deg2rad(50.0))})
+            print()
+            print(op)
+        label = "without cancellation of V_a (Prop. 4)" if not cancel else "with cancellation (Prop. 3)"
+        t0 = time.perf_counter()
+        traj = simulate(ctrl, q0, None, t_final=10.0, setpoints=setpoints,
+                        progress=_Progress(f"simulate {stem}", not args.quiet))
+        wall = time.perf_counter() - t0
+        print(f"\n-- {label}: {traj.status} (wall time {wall:.2f} s)")
+        seg = traj.segments()
+        for i, part in enumerate(seg):
+            ts = part.settling_time(reference="peak")
+            err = part.final_error()
+            print(
+                f"   segment {i + 1} (q_a* = {part.q_star[-1, robot.s]:+.2f} m, t in "
+                f"[{part.t[0]:.0f}, {part.t[-1]:.0f}] s): settling time (2 % of peak error) "
+                f"{ts:.3f} s; final error "
+                + ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err))
+            )
+        if not traj.success:
+            status = EXIT_NOT_IN_CLASS
+            print(f"   {traj.message}")
+        files = _write_outputs(traj, out, stem, not args.quiet)
+        for f in files:
+            print(f"   wrote {f}")
+    return status
+
+
+# ---------------------------------------------------------------------------- entry point
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="pidpbc", description="PID passivity-based control of underactuated robots "
+                "(Romero, Donaire, Ortega 2018) on any URDF.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF")
+    c.add_argument("urdf", help="URDF file, or the name of a bundled model")
+    c.add_argument("--actuated", nargs="+", metavar="J", help="actuated joints (default: the "
+                   "URDF's <transmission> elements)")
+    c.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
+    c.add_argument("--seed", type=int, default=0, help="seed of the samples (0)")
+    c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.set_defaults(func=_cmd_check)
+
+    s = sub.add_parser("simulate", help="simulate the PID-PBC and write plots, HTML, data")
+    s.add_argument("urdf", help="URDF file, or the name of a bundled model")
+    s.add_argument("--actuated", nargs="+", metavar="J")
+    s.add_argument("--gains", required=True, help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=..")
+    s.add_argument("--q-star", nargs="+", type=float, required=True, metavar="Q",
+                   help="equilibrium (q_u*, q_a*) [rad, m]")
+    s.add_argument("--q0", nargs="+", type=float, metavar="Q", help="initial q (default q*)")
+    s.add_argument("--v0", nargs="+", type=float, metavar="V", help="initial qdot (default 0)")
+    s.add_argument("--t-final", type=float, default=10.0, help="duration [s] (10)")
+    s.add_argument("--setpoint", nargs="+", type=float, action="append", metavar="X",
+                   help="T Q1 .. Qn: new q* from time T [s] on (repeatable)")
+    s.add_argument("--no-cancel", action="store_true",
+                   help="do not cancel V_a (Prop. 4; needs A8)")
+    s.add_argument("--filtered", nargs=2, type=float, metavar=("A", "B"),
+                   help="filtered derivative of eq. appdif with constants a, b [1/s]")
+    s.add_argument("--control-period", type=float, help="sampled-data control period [s]")
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_simulate)
+
+    d = sub.add_parser("demo", help="the paper's Sec. 6.2 example end to end")
+    d.add_argument("--out", default="out", help="output directory (out/)")
+    d.add_argument("--samples", type=int, default=256, help="samples for the checks (256)")
+    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command; returns the exit code (0, 1 or 2)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except PidPbcError as exc:
+        print(f"pidpbc: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
