@@ -1,0 +1,1123 @@
+"""Bundled benchmark robots, generated from physical parameters.
+
+Each benchmark of Romero, Donaire, Ortega (2018) and its companions is described by a
+dataclass of physical parameters (SI units) and a function that builds its URDF with
+``yourdfpy`` and returns the XML text. The files shipped in ``urdf/`` (installed as the
+package data ``pidpbc_pin.urdf``) are exactly the output of these functions for the default
+parameters; ``python -m pidpbc_pin.models`` regenerates them.
+
+Every URDF declares its actuated joints with ``<transmission>`` elements, so
+``Robot.from_urdf(path)`` finds them without an ``actuated`` argument, and carries visual
+geometry made of boxes, cylinders and spheres only. What URDF cannot say (joint springs, the
+value of gravity) is kept in the registry and passed to :class:`~pidpbc_pin.robot.Robot` by
+:func:`load_model`.
+
+Bodies that only translate (carts, bridges, trolleys, pucks) are written with zero rotational
+inertia: it never enters M(q). Point masses on revolute joints get a rotational inertia only
+where M(q) would otherwise be singular somewhere in the joint range.
+
+>>> import pidpbc_pin as pp
+>>> pp.bundled_models()
+('cart_pole', 'cart_pendulum_incline', 'inertia_wheel_pendulum', 'overhead_crane', \
+'spherical_pendulum_puck', 'two_mass_spring')
+>>> robot = pp.load_model("overhead_crane", rope_length=0.8)
+>>> robot.coordinate_names
+('sway1', 'sway2', 'bridge', 'trolley')
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yourdfpy
+from lxml import etree
+
+from .errors import PidPbcError, URDFError
+from .robot import Robot
+
+__all__ = [
+    "CartPendulumInclineParams",
+    "CartPoleParams",
+    "InertiaWheelPendulumParams",
+    "MODELS",
+    "ModelParameterError",
+    "ModelSpec",
+    "OverheadCraneParams",
+    "SphericalPendulumPuckParams",
+    "TwoMassSpringParams",
+    "UnknownModelError",
+    "bundled_models",
+    "cart_pendulum_incline",
+    "cart_pole",
+    "inertia_wheel_pendulum",
+    "load_model",
+    "main",
+    "overhead_crane",
+    "spherical_pendulum_puck",
+    "two_mass_spring",
+    "urdf_path",
+    "write_all",
+]
+
+#: Package holding the shipped URDF files.
+URDF_PACKAGE = "pidpbc_pin.urdf"
+
+
+# ---------------------------------------------------------------------------- errors
+class UnknownModelError(URDFError):
+    """No bundled model has this name.
+
+    Attributes:
+        name: the name asked for.
+        valid_names: names of the bundled models.
+    """
+
+    def __init__(self, name: str, valid_names: Sequence[str]) -> None:
+        self.name = name
+        self.valid_names = tuple(valid_names)
+        super().__init__(
+            f"unknown bundled model {name!r}; bundled models are: "
+            + ", ".join(repr(n) for n in self.valid_names)
+        )
+
+
+class ModelParameterError(PidPbcError, ValueError):
+    """A model parameter is unknown or has an invalid value.
+
+    Attributes:
+        model: model name.
+        parameter: offending parameter name.
+        valid_parameters: names the model accepts.
+    """
+
+    def __init__(
+        self, model: str, parameter: str, reason: str, valid_parameters: Sequence[str]
+    ) -> None:
+        self.model = model
+        self.parameter = parameter
+        self.valid_parameters = tuple(valid_parameters)
+        super().__init__(
+            f"model {model!r}, parameter {parameter!r}: {reason}; parameters of {model!r} "
+            "are: " + ", ".join(self.valid_parameters)
+        )
+
+
+# ---------------------------------------------------------------------------- parameters
+@dataclass(frozen=True)
+class CartPoleParams:
+    """Cart-pole: a cart on a horizontal rail carrying a pole with a point-mass bob.
+
+    q = (pole, cart): pole angle from the upright vertical [rad], positive tilting the bob
+    towards +x; cart position along x [m], actuated.
+
+    .. math::
+
+        M = \\begin{bmatrix} m l^2 & m l \\cos q_u \\\\ m l \\cos q_u & M_c + m
+        \\end{bmatrix}, \\qquad V = m g l \\cos q_u.
+
+    Attributes:
+        cart_mass: M_c [kg].
+        bob_mass: m [kg].
+        length: pivot-to-bob distance l [m].
+        gravity: g [m/s^2], acting along -z.
+        rail_half_length: travel of the cart, the joint limits +-this [m].
+    """
+
+    cart_mass: float = 1.0
+    bob_mass: float = 0.1
+    length: float = 0.5
+    gravity: float = 9.81
+    rail_half_length: float = 1.0
+
+
+@dataclass(frozen=True)
+class CartPendulumInclineParams:
+    """Cart-pendulum on an inclined plane, Sec. 6.2 of Romero et al. 2018 (defaults there).
+
+    q = (pendulum, cart): pendulum angle from the upright vertical [rad]; cart position along
+    the slope [m], increasing down the slope, actuated. With a point-mass pendulum,
+
+    .. math::
+
+        M(q_u) = \\begin{bmatrix} m l^2 & m l \\cos(q_u - \\psi) \\\\
+        m l \\cos(q_u - \\psi) & M_c + m \\end{bmatrix}, \\qquad
+        V(q) = m g l \\cos q_u - (M_c + m) g \\sin(\\psi)\\, q_a + \\text{const}.
+
+    Attributes:
+        pendulum_mass: m [kg].
+        cart_mass: M_c [kg].
+        length: pendulum length l [m].
+        incline: inclination psi of the plane [rad] (paper: 20 deg).
+        gravity: g [m/s^2], acting along -z.
+        rail_half_length: travel of the cart along the slope, joint limits +-this [m].
+        pivot_height: height of the pendulum pivot above the slope, normal to it [m]
+            (adds a constant to V only).
+    """
+
+    pendulum_mass: float = 0.14
+    cart_mass: float = 0.44
+    length: float = 0.215
+    incline: float = math.radians(20.0)
+    gravity: float = 9.81
+    rail_half_length: float = 1.0
+    pivot_height: float = 0.05
+
+
+@dataclass(frozen=True)
+class InertiaWheelPendulumParams:
+    """Inertia-wheel pendulum: a pendulum with a motor-driven wheel at its tip.
+
+    q = (pendulum, wheel): pendulum angle from the upright vertical [rad] and wheel angle
+    relative to the pendulum [rad], both continuous joints about y; the wheel is actuated.
+    With the wheel's centre of mass on its axis (``wheel_com_offset = 0``),
+
+    .. math::
+
+        M = \\begin{bmatrix} I_1 + m_1 l_1^2 + m_2 l^2 + I_2 & I_2 \\\\ I_2 & I_2
+        \\end{bmatrix}, \\qquad V = (m_1 l_1 + m_2 l)\\, g \\cos q_u.
+
+    An offset e of the wheel's centre of mass from its axis makes M depend on q_a
+    (A2 fails): :math:`M_{11} \\mathrel{+}= m_2 e^2 - 2 m_2 l e \\sin q_a`,
+    :math:`M_{12} \\mathrel{+}= m_2 e^2 - m_2 l e \\sin q_a`, :math:`M_{22} \\mathrel{+}= m_2 e^2`.
+
+    Attributes:
+        pendulum_mass: m_1 [kg].
+        pendulum_com: distance l_1 from the pivot to the pendulum's centre of mass [m].
+        pendulum_inertia: I_1, pendulum inertia about its centre of mass, about y [kg m^2].
+        pendulum_length: distance l from the pivot to the wheel axis [m].
+        wheel_mass: m_2 [kg].
+        wheel_inertia: I_2, wheel inertia about its centre of mass, about y [kg m^2].
+        wheel_radius: radius of the drawn wheel [m] (visual only).
+        wheel_com_offset: e, distance of the wheel's centre of mass from its axis [m].
+        gravity: g [m/s^2], acting along -z.
+    """
+
+    pendulum_mass: float = 0.2
+    pendulum_com: float = 0.15
+    pendulum_inertia: float = 1.5e-3
+    pendulum_length: float = 0.3
+    wheel_mass: float = 0.3
+    wheel_inertia: float = 9.6e-4
+    wheel_radius: float = 0.08
+    wheel_com_offset: float = 0.0
+    gravity: float = 9.81
+
+
+@dataclass(frozen=True)
+class OverheadCraneParams:
+    """4-DOF overhead crane: bridge along x, trolley along y, payload on a rope.
+
+    q = (sway1, sway2, bridge, trolley). The rope hangs from the trolley; sway1 rotates it
+    about x, sway2 about the rotated y axis, so the payload sits at
+
+    .. math::
+
+        r(\\theta) = R_x(\\theta_1) R_y(\\theta_2) (0, 0, -l)
+        = (-l s_2,\\; l s_1 c_2,\\; -l c_1 c_2)
+
+    from the hoist point. M depends only on the sway angles and m_aa = diag(M_x + M_y + m,
+    M_y + m) is constant.
+
+    Attributes:
+        bridge_mass: M_x [kg], moves along x.
+        trolley_mass: M_y [kg], rides the bridge along y.
+        payload_mass: m [kg].
+        rope_length: l [m].
+        payload_inertia: I_b, isotropic rotational inertia of the payload about its centre
+            [kg m^2]; small but positive, since a point mass makes M singular at
+            sway2 = +-pi/2 (rope along x: sway1 then moves nothing).
+        gravity: g [m/s^2], acting along -z.
+        rail_half_length: travel of the bridge and of the trolley, joint limits +-this [m].
+        hoist_height: height of the hoist point above the floor [m] (visual and a
+            constant in V).
+    """
+
+    bridge_mass: float = 5.0
+    trolley_mass: float = 2.0
+    payload_mass: float = 1.0
+    rope_length: float = 1.0
+    payload_inertia: float = 1e-4
+    gravity: float = 9.81
+    rail_half_length: float = 1.0
+    hoist_height: float = 1.5
+
+
+@dataclass(frozen=True)
+class SphericalPendulumPuckParams:
+    """Spherical pendulum on a puck: a puck driven in x and y carrying an upright pendulum.
+
+    q = (tilt1, tilt2, puck_x, puck_y). tilt1 rotates the pendulum about x, tilt2 about the
+    rotated y axis, so the bob sits at
+
+    .. math::
+
+        r(\\theta) = R_x(\\theta_1) R_y(\\theta_2) (0, 0, l) = (l s_2,\\; -l s_1 c_2,\\; l c_1 c_2)
+
+    from the pivot (upright at theta = 0). m_aa = (M_p + m) I_2.
+
+    Attributes:
+        puck_mass: M_p [kg].
+        bob_mass: m [kg].
+        length: pivot-to-bob distance l [m].
+        bob_inertia: isotropic rotational inertia of the bob [kg m^2]; small but positive
+            for the same reason as the crane's payload (M singular at tilt2 = +-pi/2).
+        gravity: g [m/s^2], acting along -z.
+        travel_half_length: travel of the puck in x and y, joint limits +-this [m].
+        pivot_height: height of the pivot above the floor [m] (visual and a constant in V).
+    """
+
+    puck_mass: float = 1.0
+    bob_mass: float = 0.2
+    length: float = 0.5
+    bob_inertia: float = 1e-5
+    gravity: float = 9.81
+    travel_half_length: float = 1.0
+    pivot_height: float = 0.1
+
+
+@dataclass(frozen=True)
+class TwoMassSpringParams:
+    """Two masses on one horizontal axis joined by a spring (linear system, Sec. 6.1).
+
+    q = (spring, mass1): elongation of the spring, i.e. position of mass 2 relative to its
+    rest position on mass 1 [m], unactuated; position of mass 1 [m], actuated. M is constant,
+
+    .. math::
+
+        M = \\begin{bmatrix} m_2 & m_2 \\\\ m_2 & m_1 + m_2 \\end{bmatrix}, \\qquad
+        V = \\tfrac12 k q_u^2 + \\tfrac12 k_a q_a^2,
+
+    and gravity has no effect (the axis is horizontal).
+
+    Attributes:
+        mass1: m_1 [kg].
+        mass2: m_2 [kg].
+        stiffness: k of the spring between the masses [N/m].
+        base_stiffness: k_a of an optional spring from mass 1 to the wall [N/m] (0: none).
+        spacing: rest distance between the masses [m] (visual and kinematic offset).
+        travel_half_length: joint limits +-this for both coordinates [m].
+    """
+
+    mass1: float = 1.0
+    mass2: float = 0.5
+    stiffness: float = 2.0
+    base_stiffness: float = 0.0
+    spacing: float = 0.5
+    travel_half_length: float = 0.4
+
+
+# Which parameters must be > 0, >= 0, or only finite. Anything unlisted must be > 0.
+_NONNEGATIVE = {
+    "pendulum_inertia",
+    "wheel_inertia",
+    "payload_inertia",
+    "bob_inertia",
+    "base_stiffness",
+    "pivot_height",
+    "pendulum_com",
+    "gravity",
+}
+_ANY_FINITE = {"incline", "wheel_com_offset"}
+
+_UNITS = {
+    "cart_mass": "kg",
+    "bob_mass": "kg",
+    "pendulum_mass": "kg",
+    "wheel_mass": "kg",
+    "bridge_mass": "kg",
+    "trolley_mass": "kg",
+    "payload_mass": "kg",
+    "puck_mass": "kg",
+    "mass1": "kg",
+    "mass2": "kg",
+    "pendulum_inertia": "kg m^2",
+    "wheel_inertia": "kg m^2",
+    "payload_inertia": "kg m^2",
+    "bob_inertia": "kg m^2",
+    "gravity": "m/s^2",
+    "incline": "rad",
+    "stiffness": "N/m",
+    "base_stiffness": "N/m",
+}
+
+
+# ---------------------------------------------------------------------------- URDF helpers
+_COLORS = {
+    "steel": (0.55, 0.57, 0.6, 1.0),
+    "blue": (0.15, 0.35, 0.75, 1.0),
+    "orange": (0.95, 0.5, 0.1, 1.0),
+    "red": (0.8, 0.15, 0.15, 1.0),
+    "dark": (0.2, 0.2, 0.22, 1.0),
+    "green": (0.2, 0.6, 0.3, 1.0),
+    "ground": (0.75, 0.75, 0.7, 1.0),
+}
+
+_ACTUATED_EFFORT = 1000.0  # [N] or [N m]; informative only, Pinocchio does not clamp
+_VELOCITY_LIMIT = 100.0  # [m/s] or [rad/s]; informative only
+
+
+def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> Any:
+    """Homogeneous 4x4 transform from a translation and roll-pitch-yaw angles [m, rad]."""
+    T = np.eye(4)
+    if rpy is not None:
+        roll, pitch, yaw = (float(a) for a in rpy)
+        cr, sr = math.cos(roll), math.sin(roll)
+        cp, sp = math.cos(pitch), math.sin(pitch)
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        T[:3, :3] = np.array(
+            [
+                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                [-sp, cp * sr, cp * cr],
+            ]
+        )
+    T[:3, 3] = [float(x) for x in xyz]
+    return T
+
+
+def _material(color: str) -> yourdfpy.Material:
+    return yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color])))
+
+
+def _box(name: str, size: Sequence[float], color: str, xyz=(0.0, 0.0, 0.0), rpy=None):
+    return yourdfpy.Visual(
+        name=name,
+        origin=_pose(xyz, rpy),
+        geometry=yourdfpy.Geometry(box=yourdfpy.Box(size=np.array(size, dtype=float))),
+        material=_material(color),
+    )
+
+
+def _cylinder(name: str, radius: float, length: float, color: str, xyz=(0.0, 0.0, 0.0), rpy=None):
+    """A cylinder visual; URDF cylinders lie along the z axis of their frame."""
+    return yourdfpy.Visual(
+        name=name,
+        origin=_pose(xyz, rpy),
+        geometry=yourdfpy.Geometry(
+            cylinder=yourdfpy.Cylinder(radius=float(radius), length=float(length))
+        ),
+        material=_material(color),
+    )
+
+
+def _sphere(name: str, radius: float, color: str, xyz=(0.0, 0.0, 0.0)):
+    return yourdfpy.Visual(
+        name=name,
+        origin=_pose(xyz),
+        geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=float(radius))),
+        material=_material(color),
+    )
+
+
+def _inertial(
+    mass: float, com: Sequence[float] = (0.0, 0.0, 0.0), diag: Sequence[float] = (0.0, 0.0, 0.0)
+) -> yourdfpy.Inertial:
+    """Inertial of a body of ``mass`` [kg] at ``com`` [m], principal moments ``diag`` [kg m^2]."""
+    return yourdfpy.Inertial(
+        origin=_pose(com), mass=float(mass), inertia=np.diag([float(d) for d in diag])
+    )
+
+
+def _joint(
+    name: str,
+    kind: str,
+    parent: str,
+    child: str,
+    axis: Sequence[float],
+    *,
+    xyz: Sequence[float] | None = None,
+    limits: tuple[float, float] | None = None,
+    actuated: bool,
+) -> yourdfpy.Joint:
+    """A one-DOF joint. Unactuated joints get effort limit 0: no actuator acts on them."""
+    effort = _ACTUATED_EFFORT if actuated else 0.0
+    lower, upper = limits if limits is not None else (None, None)
+    return yourdfpy.Joint(
+        name=name,
+        type=kind,
+        parent=parent,
+        child=child,
+        origin=None if xyz is None else _pose(xyz),
+        axis=np.array([float(a) for a in axis]),
+        limit=yourdfpy.Limit(effort=effort, velocity=_VELOCITY_LIMIT, lower=lower, upper=upper),
+    )
+
+
+def _transmission(joint: str) -> yourdfpy.Transmission:
+    return yourdfpy.Transmission(
+        name=f"{joint}_transmission",
+        type="transmission_interface/SimpleTransmission",
+        joints=[
+            yourdfpy.TransmissionJoint(
+                name=joint, hardware_interfaces=["hardware_interface/EffortJointInterface"]
+            )
+        ],
+        actuators=[
+            yourdfpy.Actuator(
+                name=f"{joint}_motor",
+                mechanical_reduction=1.0,
+                hardware_interfaces=["hardware_interface/EffortJointInterface"],
+            )
+        ],
+    )
+
+
+def _write_transmission(parent: Any, tr: yourdfpy.Transmission) -> None:
+    """ROS-style ``<transmission>``; yourdfpy's writer leaves transmissions out."""
+    el = etree.SubElement(parent, "transmission", attrib={"name": tr.name})
+    if tr.type is not None:
+        etree.SubElement(el, "type").text = tr.type
+    for j in tr.joints:
+        jel = etree.SubElement(el, "joint", attrib={"name": j.name})
+        for h in j.hardware_interfaces:
+            etree.SubElement(jel, "hardwareInterface").text = h
+    for a in tr.actuators:
+        ael = etree.SubElement(el, "actuator", attrib={"name": a.name})
+        for h in a.hardware_interfaces:
+            etree.SubElement(ael, "hardwareInterface").text = h
+        if a.mechanical_reduction is not None:
+            etree.SubElement(ael, "mechanicalReduction").text = repr(a.mechanical_reduction)
+
+
+def _to_xml(
+    robot: yourdfpy.Robot,
+    transmissions: Sequence[yourdfpy.Transmission],
+    model: str,
+    params: Any,
+    extras: Mapping[str, Any],
+) -> str:
+    """Write the URDF with yourdfpy's writer, add transmissions and a header comment."""
+    urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
+    if not urdf.validate():
+        raise URDFError(f"generated URDF of {model!r} is invalid: {urdf.errors}")
+    tree = urdf.write_xml()
+    root = tree.getroot()
+    for tr in transmissions:
+        _write_transmission(root, tr)
+    lines = [
+        f"Generated by pidpbc_pin.models.{model}() from the parameters below;",
+        "do not edit: regenerate with `python -m pidpbc_pin.models`.",
+    ]
+    for f in fields(params):
+        unit = _UNITS.get(f.name, "m")
+        lines.append(f"  {f.name} = {getattr(params, f.name)!r} [{unit}]")
+    for key, value in extras.items():
+        lines.append(f"{key}: {value}")
+    lines.append(f"pidpbc_pin.load_model({model!r}) passes gravity and springs to the Robot.")
+    root.addprevious(etree.Comment("\n  " + "\n  ".join(lines) + "\n"))
+    text = etree.tostring(tree, pretty_print=True, xml_declaration=True, encoding="utf-8")
+    return text.decode("utf-8")
+
+
+# ---------------------------------------------------------------------------- builders
+def _build_cart_pole(p: CartPoleParams):
+    L = p.length
+    links = [
+        yourdfpy.Link(
+            name="world",
+            visuals=[
+                _box(
+                    "rail",
+                    (2 * p.rail_half_length + 0.4, 0.04, 0.02),
+                    "steel",
+                    xyz=(0.0, 0.0, -0.06),
+                )
+            ],
+        ),
+        yourdfpy.Link(
+            name="cart_link",
+            inertial=_inertial(p.cart_mass),
+            visuals=[_box("cart_body", (0.3, 0.2, 0.1), "blue")],
+        ),
+        yourdfpy.Link(
+            name="pole_link",
+            inertial=_inertial(p.bob_mass, com=(0.0, 0.0, L)),
+            visuals=[
+                _cylinder("pole_rod", 0.01, L, "dark", xyz=(0.0, 0.0, L / 2)),
+                _sphere("pole_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
+            ],
+        ),
+    ]
+    r = p.rail_half_length
+    joints = [
+        _joint("cart", "prismatic", "world", "cart_link", (1, 0, 0), limits=(-r, r), actuated=True),
+        _joint(
+            "pole",
+            "revolute",
+            "cart_link",
+            "pole_link",
+            (0, 1, 0),
+            limits=(-math.pi, math.pi),
+            actuated=False,
+        ),
+    ]
+    return yourdfpy.Robot(name="cart_pole", links=links, joints=joints), ["cart"]
+
+
+def _build_cart_pendulum_incline(p: CartPendulumInclineParams):
+    # Cart position x_c = q_a d with d = (cos psi, 0, -sin psi): down the slope as q_a grows,
+    # so the cart's potential is -M_c g sin(psi) q_a. Pendulum frame not rotated, axis +y:
+    # bob at x_c + h n + l (sin q_u, 0, cos q_u), n = (sin psi, 0, cos psi) the slope normal;
+    # the cross term of the kinetic energy is m l qd_u qd_a d.(cos q_u, 0, -sin q_u)
+    # = m l cos(q_u - psi), and V = m g l cos q_u - (M_c + m) g sin(psi) q_a + m g h cos psi.
+    psi, L, h = p.incline, p.length, p.pivot_height
+    c, s = math.cos(psi), math.sin(psi)
+    d = (c, 0.0, -s)
+    n = (s, 0.0, c)
+    r = p.rail_half_length
+    slope_len = 2 * r + 0.5
+    cart_h = 0.06
+    links = [
+        yourdfpy.Link(
+            name="world",
+            visuals=[
+                _box(
+                    "incline",
+                    (slope_len, 0.3, 0.01),
+                    "ground",
+                    xyz=(-0.005 * s, 0.0, -0.005 * c),
+                    rpy=(0.0, psi, 0.0),
+                ),
+            ],
+        ),
+        yourdfpy.Link(
+            name="cart_link",
+            inertial=_inertial(p.cart_mass),
+            visuals=[
+                _box(
+                    "cart_body",
+                    (0.2, 0.12, cart_h),
+                    "blue",
+                    xyz=tuple(0.5 * cart_h * x for x in n),
+                    rpy=(0.0, psi, 0.0),
+                ),
+            ],
+        ),
+        yourdfpy.Link(
+            name="pendulum_link",
+            inertial=_inertial(p.pendulum_mass, com=(0.0, 0.0, L)),
+            visuals=[
+                _cylinder("pendulum_rod", 0.006, L, "dark", xyz=(0.0, 0.0, L / 2)),
+                _sphere("pendulum_bob", 0.025, "orange", xyz=(0.0, 0.0, L)),
+            ],
+        ),
+    ]
+    joints = [
+        _joint("cart", "prismatic", "world", "cart_link", d, limits=(-r, r), actuated=True),
+        _joint(
+            "pendulum",
+            "revolute",
+            "cart_link",
+            "pendulum_link",
+            (0, 1, 0),
+            xyz=tuple(h * x for x in n),
+            limits=(-math.pi, math.pi),
+            actuated=False,
+        ),
+    ]
+    # The pendulum joint is created after the cart joint but must come first in q: the Robot
+    # orders coordinates (q_u, q_a) itself.
+    return yourdfpy.Robot(name="cart_pendulum_incline", links=links, joints=joints), ["cart"]
+
+
+def _build_inertia_wheel_pendulum(p: InertiaWheelPendulumParams):
+    L, e, rw = p.pendulum_length, p.wheel_com_offset, p.wheel_radius
+    I1, I2 = p.pendulum_inertia, p.wheel_inertia
+    links = [
+        yourdfpy.Link(
+            name="world",
+            visuals=[_box("base", (0.1, 0.1, 0.3), "steel", xyz=(0.0, -0.08, -0.15))],
+        ),
+        yourdfpy.Link(
+            name="pendulum_link",
+            # A rod along z: I1 about x and y, none about its own axis.
+            inertial=_inertial(p.pendulum_mass, com=(0.0, 0.0, p.pendulum_com), diag=(I1, I1, 0.0)),
+            visuals=[_box("pendulum_rod", (0.03, 0.02, L), "dark", xyz=(0.0, 0.0, L / 2))],
+        ),
+        yourdfpy.Link(
+            name="wheel_link",
+            # A thin disc with its axis along y: I2 about y, I2/2 about x and z.
+            inertial=_inertial(p.wheel_mass, com=(e, 0.0, 0.0), diag=(I2 / 2, I2, I2 / 2)),
+            visuals=[
+                _cylinder(
+                    "wheel_disc",
+                    rw,
+                    0.01,
+                    "blue",
+                    xyz=(0.0, 0.02, 0.0),
+                    rpy=(math.pi / 2, 0.0, 0.0),
+                ),
+                _box("wheel_marker", (0.02, 0.012, rw), "orange", xyz=(0.0, 0.02, rw / 2)),
+            ],
+        ),
+    ]
+    joints = [
+        _joint("pendulum", "continuous", "world", "pendulum_link", (0, 1, 0), actuated=False),
+        _joint(
+            "wheel",
+            "continuous",
+            "pendulum_link",
+            "wheel_link",
+            (0, 1, 0),
+            xyz=(0.0, 0.0, L),
+            actuated=True,
+        ),
+    ]
+    return yourdfpy.Robot(name="inertia_wheel_pendulum", links=links, joints=joints), ["wheel"]
+
+
+def _build_overhead_crane(p: OverheadCraneParams):
+    L, r, H = p.rope_length, p.rail_half_length, p.hoist_height
+    Ib = p.payload_inertia
+    half_pi = math.pi / 2
+    links = [
+        yourdfpy.Link(
+            name="world",
+            visuals=[
+                _box("runway_left", (2 * r + 0.4, 0.05, 0.05), "steel", xyz=(0.0, -(r + 0.15), H)),
+                _box("runway_right", (2 * r + 0.4, 0.05, 0.05), "steel", xyz=(0.0, r + 0.15, H)),
+                _box("floor", (2 * r + 0.4, 2 * r + 0.4, 0.01), "ground", xyz=(0.0, 0.0, -0.005)),
+            ],
+        ),
+        yourdfpy.Link(
+            name="bridge_link",
+            inertial=_inertial(p.bridge_mass),
+            visuals=[_box("bridge_beam", (0.1, 2 * r + 0.35, 0.06), "blue", xyz=(0.0, 0.0, 0.06))],
+        ),
+        yourdfpy.Link(
+            name="trolley_link",
+            inertial=_inertial(p.trolley_mass),
+            visuals=[_box("trolley_body", (0.16, 0.16, 0.06), "orange")],
+        ),
+        yourdfpy.Link(name="sway1_link"),
+        yourdfpy.Link(
+            name="payload_link",
+            inertial=_inertial(p.payload_mass, com=(0.0, 0.0, -L), diag=(Ib, Ib, Ib)),
+            visuals=[
+                _cylinder("rope", 0.004, L, "dark", xyz=(0.0, 0.0, -L / 2)),
+                _sphere("payload", 0.06, "red", xyz=(0.0, 0.0, -L)),
+            ],
+        ),
+    ]
+    joints = [
+        _joint(
+            "bridge",
+            "prismatic",
+            "world",
+            "bridge_link",
+            (1, 0, 0),
+            xyz=(0.0, 0.0, H),
+            limits=(-r, r),
+            actuated=True,
+        ),
+        _joint(
+            "trolley",
+            "prismatic",
+            "bridge_link",
+            "trolley_link",
+            (0, 1, 0),
+            limits=(-r, r),
+            actuated=True,
+        ),
+        _joint(
+            "sway1",
+            "revolute",
+            "trolley_link",
+            "sway1_link",
+            (1, 0, 0),
+            limits=(-half_pi, half_pi),
+            actuated=False,
+        ),
+        _joint(
+            "sway2",
+            "revolute",
+            "sway1_link",
+            "payload_link",
+            (0, 1, 0),
+            limits=(-half_pi, half_pi),
+            actuated=False,
+        ),
+    ]
+    robot = yourdfpy.Robot(name="overhead_crane", links=links, joints=joints)
+    return robot, ["bridge", "trolley"]
+
+
+def _build_spherical_pendulum_puck(p: SphericalPendulumPuckParams):
+    L, r, h = p.length, p.travel_half_length, p.pivot_height
+    Ib = p.bob_inertia
+    half_pi = math.pi / 2
+    links = [
+        yourdfpy.Link(
+            name="world",
+            visuals=[
+                _box("floor", (2 * r + 0.6, 2 * r + 0.6, 0.01), "ground", xyz=(0.0, 0.0, -0.005))
+            ],
+        ),
+        yourdfpy.Link(name="puck_x_link"),
+        yourdfpy.Link(
+            name="puck_link",
+            inertial=_inertial(p.puck_mass),
+            visuals=[_cylinder("puck_body", 0.15, 0.05, "blue", xyz=(0.0, 0.0, 0.025))],
+        ),
+        yourdfpy.Link(name="tilt1_link"),
+        yourdfpy.Link(
+            name="bob_link",
+            inertial=_inertial(p.bob_mass, com=(0.0, 0.0, L), diag=(Ib, Ib, Ib)),
+            visuals=[
+                _cylinder("pendulum_rod", 0.008, L, "dark", xyz=(0.0, 0.0, L / 2)),
+                _sphere("pendulum_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
+            ],
+        ),
+    ]
+    joints = [
+        _joint(
+            "puck_x", "prismatic", "world", "puck_x_link", (1, 0, 0), limits=(-r, r), actuated=True
+        ),
+        _joint(
+            "puck_y",
+            "prismatic",
+            "puck_x_link",
+            "puck_link",
+            (0, 1, 0),
+            limits=(-r, r),
+            actuated=True,
+        ),
+        _joint(
+            "tilt1",
+            "revolute",
+            "puck_link",
+            "tilt1_link",
+            (1, 0, 0),
+            xyz=(0.0, 0.0, h),
+            limits=(-half_pi, half_pi),
+            actuated=False,
+        ),
+        _joint(
+            "tilt2",
+            "revolute",
+            "tilt1_link",
+            "bob_link",
+            (0, 1, 0),
+            limits=(-half_pi, half_pi),
+            actuated=False,
+        ),
+    ]
+    robot = yourdfpy.Robot(name="spherical_pendulum_puck", links=links, joints=joints)
+    return robot, ["puck_x", "puck_y"]
+
+
+def _build_two_mass_spring(p: TwoMassSpringParams):
+    r, d = p.travel_half_length, p.spacing
+    links = [
+        yourdfpy.Link(
+            name="world",
+            visuals=[
+                _box("wall", (0.02, 0.3, 0.3), "steel", xyz=(-r - 0.15, 0.0, 0.0)),
+                _box("rail", (2 * r + d + 0.5, 0.04, 0.01), "ground", xyz=(d / 2, 0.0, -0.055)),
+            ],
+        ),
+        yourdfpy.Link(
+            name="mass1_link",
+            inertial=_inertial(p.mass1),
+            visuals=[
+                _box("mass1_body", (0.1, 0.1, 0.1), "blue"),
+                _cylinder(
+                    "spring_coil",
+                    0.01,
+                    d - 0.1,
+                    "green",
+                    xyz=(d / 2, 0.0, 0.0),
+                    rpy=(0.0, math.pi / 2, 0.0),
+                ),
+            ],
+        ),
+        yourdfpy.Link(
+            name="mass2_link",
+            inertial=_inertial(p.mass2),
+            visuals=[_box("mass2_body", (0.1, 0.1, 0.1), "orange")],
+        ),
+    ]
+    joints = [
+        _joint(
+            "mass1", "prismatic", "world", "mass1_link", (1, 0, 0), limits=(-r, r), actuated=True
+        ),
+        _joint(
+            "spring",
+            "prismatic",
+            "mass1_link",
+            "mass2_link",
+            (1, 0, 0),
+            xyz=(d, 0.0, 0.0),
+            limits=(-r, r),
+            actuated=False,
+        ),
+    ]
+    return yourdfpy.Robot(name="two_mass_spring", links=links, joints=joints), ["mass1"]
+
+
+# ---------------------------------------------------------------------------- registry
+def _gravity_option(p: Any) -> dict[str, Any]:
+    return {"gravity": (0.0, 0.0, -float(p.gravity))}
+
+
+def _two_mass_options(p: TwoMassSpringParams) -> dict[str, Any]:
+    springs = {"spring": float(p.stiffness)}
+    if p.base_stiffness:
+        springs["mass1"] = float(p.base_stiffness)
+    return {"springs": springs}
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A bundled model: its parameters, URDF builder and what URDF cannot carry.
+
+    Attributes:
+        name: model name (file ``urdf/<name>.urdf``).
+        params_type: dataclass of its parameters, defaults included.
+        build: params -> (yourdfpy.Robot, names of the actuated joints).
+        options: params -> keyword arguments for :meth:`Robot.from_urdf` (gravity, springs).
+        summary: one line on the model and its source.
+    """
+
+    name: str
+    params_type: type
+    build: Callable[[Any], tuple[yourdfpy.Robot, list[str]]]
+    options: Callable[[Any], dict[str, Any]]
+    summary: str
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(self.params_type))
+
+    def parameters(self, overrides: Mapping[str, Any] | None = None) -> Any:
+        """The parameter dataclass with ``overrides`` applied, each checked."""
+        overrides = dict(overrides or {})
+        valid = self.parameter_names
+        for key in overrides:
+            if key not in valid:
+                raise ModelParameterError(self.name, key, "unknown parameter", valid)
+        values = {}
+        for key, value in overrides.items():
+            try:
+                x = float(value)
+            except (TypeError, ValueError) as exc:
+                raise ModelParameterError(
+                    self.name, key, f"expected a number, got {value!r}", valid
+                ) from exc
+            if not math.isfinite(x):
+                raise ModelParameterError(self.name, key, f"must be finite, got {x!r}", valid)
+            if key in _ANY_FINITE:
+                pass
+            elif key in _NONNEGATIVE:
+                if x < 0.0:
+                    raise ModelParameterError(self.name, key, f"must be >= 0, got {x!r}", valid)
+            elif x <= 0.0:
+                raise ModelParameterError(self.name, key, f"must be > 0, got {x!r}", valid)
+            values[key] = x
+        return self.params_type(**values)
+
+    def urdf(self, params: Any) -> str:
+        """URDF XML of the model for a parameter dataclass."""
+        robot, actuated = self.build(params)
+        opts = self.options(params)
+        extras: dict[str, Any] = {"actuated joints (transmissions)": ", ".join(actuated)}
+        if "springs" in opts:
+            extras["joint springs, not expressible in URDF (joint: stiffness)"] = ", ".join(
+                f"{j}: {k!r}" for j, k in opts["springs"].items()
+            )
+        if "gravity" in opts:
+            extras["gravity [m/s^2]"] = repr(tuple(opts["gravity"]))
+        return _to_xml(robot, [_transmission(j) for j in actuated], self.name, params, extras)
+
+
+MODELS: dict[str, ModelSpec] = {
+    spec.name: spec
+    for spec in (
+        ModelSpec(
+            "cart_pole",
+            CartPoleParams,
+            _build_cart_pole,
+            _gravity_option,
+            "cart-pole, point-mass bob, pole angle from upright",
+        ),
+        ModelSpec(
+            "cart_pendulum_incline",
+            CartPendulumInclineParams,
+            _build_cart_pendulum_incline,
+            _gravity_option,
+            "cart-pendulum on an inclined plane, Sec. 6.2 of Romero et al. 2018",
+        ),
+        ModelSpec(
+            "inertia_wheel_pendulum",
+            InertiaWheelPendulumParams,
+            _build_inertia_wheel_pendulum,
+            _gravity_option,
+            "inertia-wheel pendulum, continuous joints, wheel actuated",
+        ),
+        ModelSpec(
+            "overhead_crane",
+            OverheadCraneParams,
+            _build_overhead_crane,
+            _gravity_option,
+            "4-DOF overhead crane, bridge and trolley actuated",
+        ),
+        ModelSpec(
+            "spherical_pendulum_puck",
+            SphericalPendulumPuckParams,
+            _build_spherical_pendulum_puck,
+            _gravity_option,
+            "upright spherical pendulum on a puck actuated in x and y",
+        ),
+        ModelSpec(
+            "two_mass_spring",
+            TwoMassSpringParams,
+            _build_two_mass_spring,
+            _two_mass_options,
+            "two masses and a spring, linear system of Sec. 6.1",
+        ),
+    )
+}
+
+
+def _spec(name: str) -> ModelSpec:
+    try:
+        return MODELS[name]
+    except (KeyError, TypeError):
+        raise UnknownModelError(str(name), tuple(MODELS)) from None
+
+
+def bundled_models() -> tuple[str, ...]:
+    """Names of the bundled benchmark models, in registry order."""
+    return tuple(MODELS)
+
+
+def _generate(name: str, params: Mapping[str, Any]) -> str:
+    spec = _spec(name)
+    return spec.urdf(spec.parameters(params))
+
+
+def cart_pole(**params: float) -> str:
+    """URDF XML of the cart-pole; keyword arguments override :class:`CartPoleParams`."""
+    return _generate("cart_pole", params)
+
+
+def cart_pendulum_incline(**params: float) -> str:
+    """URDF XML of the cart-pendulum on an inclined plane (Sec. 6.2 of Romero et al. 2018).
+
+    Keyword arguments override :class:`CartPendulumInclineParams`; the defaults are the
+    paper's (m = 0.14 kg, M_c = 0.44 kg, l = 0.215 m, psi = 20 deg).
+    """
+    return _generate("cart_pendulum_incline", params)
+
+
+def inertia_wheel_pendulum(**params: float) -> str:
+    """URDF XML of the inertia-wheel pendulum; overrides :class:`InertiaWheelPendulumParams`."""
+    return _generate("inertia_wheel_pendulum", params)
+
+
+def overhead_crane(**params: float) -> str:
+    """URDF XML of the 4-DOF overhead crane; overrides :class:`OverheadCraneParams`."""
+    return _generate("overhead_crane", params)
+
+
+def spherical_pendulum_puck(**params: float) -> str:
+    """URDF XML of the spherical pendulum on a puck; overrides
+    :class:`SphericalPendulumPuckParams`."""
+    return _generate("spherical_pendulum_puck", params)
+
+
+def two_mass_spring(**params: float) -> str:
+    """URDF XML of the two-mass-spring system; overrides :class:`TwoMassSpringParams`.
+
+    The spring is not in the URDF: :func:`load_model` passes it to the Robot.
+    """
+    return _generate("two_mass_spring", params)
+
+
+def urdf_path(name: str) -> Any:
+    """The shipped URDF of a bundled model, as an ``importlib.resources`` Traversable."""
+    _spec(name)
+    return resources.files(URDF_PACKAGE).joinpath(f"{name}.urdf")
+
+
+def load_model(name: str, **params: float) -> Robot:
+    """Load a bundled benchmark as a :class:`~pidpbc_pin.robot.Robot`.
+
+    Without parameters the shipped file ``pidpbc_pin/urdf/<name>.urdf`` is read from the
+    package data; with parameters the URDF is generated on the fly. Actuated joints come
+    from the URDF's transmissions; joint springs and gravity from the registry.
+
+    Args:
+        name: one of :func:`bundled_models`.
+        params: overrides of the model's parameter dataclass (SI units).
+
+    Raises:
+        UnknownModelError: ``name`` is not a bundled model (the message lists them).
+        ModelParameterError: unknown parameter or invalid value (the message lists them).
+    """
+    spec = _spec(name)
+    p = spec.parameters(params)
+    if params:
+        xml = spec.urdf(p)
+    else:
+        resource = urdf_path(name)
+        if not resource.is_file():
+            raise URDFError(
+                f"bundled URDF {name}.urdf is missing from the installed package "
+                f"{URDF_PACKAGE}; regenerate it with `python -m pidpbc_pin.models`"
+            )
+        xml = resource.read_text(encoding="utf-8")
+    return Robot.from_urdf(xml, actuated=None, name=name, **spec.options(p))
+
+
+def write_all(directory: str | Path) -> list[Path]:
+    """Write ``<name>.urdf`` of every bundled model (default parameters) into ``directory``.
+
+    Returns:
+        The paths written, in registry order.
+    """
+    out = Path(directory)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for name, spec in MODELS.items():
+        path = out / f"{name}.urdf"
+        path.write_bytes(spec.urdf(spec.params_type()).encode("utf-8"))
+        written.append(path)
+    return written
+
+
+def _default_directory() -> Path:
+    where = resources.files(URDF_PACKAGE)
+    if not isinstance(where, Path):
+        raise URDFError(
+            f"the package data {URDF_PACKAGE} is not a directory on disk; pass --out DIR"
+        )
+    return where
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m pidpbc_pin.models [--out DIR]``: regenerate the bundled URDF files."""
+    parser = argparse.ArgumentParser(
+        prog="python -m pidpbc_pin.models",
+        description="Regenerate the bundled benchmark URDFs from their default parameters.",
+    )
+    parser.add_argument(
+        "--out", type=Path, default=None, help="output directory (default: the package's urdf/)"
+    )
+    args = parser.parse_args(argv)
+    directory = args.out if args.out is not None else _default_directory()
+    for path in write_all(directory):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
