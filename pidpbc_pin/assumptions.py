@@ -1,0 +1,948 @@
+"""Numerical check of the assumptions of Romero, Donaire, Ortega (2018) on a robot.
+
+:func:`check_assumptions` samples configurations of a box (by default the joint limits,
+:meth:`Robot.default_domain`) with a seeded generator and tests, on every sample, the
+structural assumptions of the paper that concern the plant:
+
+======  ===================================================================================
+A1      input matrix constant, :math:`G = [0_{s\\times m};\\ I_m]`                    (eq. g)
+A2      :math:`M(q) = M(q_u)`
+A3      :math:`m_{aa}` constant                                                  (eq. Mblocks)
+A4      :math:`V(q) = V_a(q_a) + V_u(q_u)`, :math:`V_u` bounded below
+A6      the rows of :math:`m_{aa}^{-1} m_{au}(q_u)` are gradient fields                (dotvn)
+A8      :math:`V_a(q_a) = s_a^\\top q_a + c_0` (affine)                               (Vaqa)
+A9      :math:`\\operatorname{rank} m_{au}(q_u) = s` and :math:`\\nabla V_u` injective
+======  ===================================================================================
+
+A5 and A7 concern the controller gains and are checked by the controller.
+
+Derivatives come from Pinocchio's analytical algorithms through :class:`~pidpbc_pin.Robot`:
+:math:`\\partial M/\\partial q_k` from ``computeRNEADerivatives``
+(:meth:`Robot.mass_matrix_derivatives`) and the Hessian of V from
+``computeGeneralizedGravityDerivatives`` (:meth:`Robot.potential_hessian`). No finite
+differences are used.
+
+**Scaled coordinates.** To make every residual dimensionless, and comparable between
+revolute and prismatic joints, the checks are done in the scaled coordinates
+:math:`\\tilde q_i = q_i / \\ell_i` with :math:`\\ell_i = 1` for a revolute or continuous
+joint (an angle in [rad] is already dimensionless) and :math:`\\ell_i = L` [m] for a
+prismatic joint, where L is the robot's length scale (:func:`length_scale`). Then
+
+.. math::
+
+    \\tilde M = \\Lambda M \\Lambda, \\qquad
+    \\frac{\\partial \\tilde M}{\\partial \\tilde q_k} = \\ell_k\\,\\Lambda
+        \\frac{\\partial M}{\\partial q_k}\\Lambda, \\qquad
+    \\tilde H = \\Lambda \\nabla^2 V \\Lambda, \\qquad
+    \\tilde g = \\Lambda \\nabla V, \\qquad \\Lambda = \\operatorname{diag}(\\ell),
+
+with :math:`\\tilde M` in [kg m^2] and :math:`\\tilde H`, :math:`\\tilde g` in [J] in every
+entry. For a robot with only revolute joints the scaling is the identity and a residual is
+"per radian". The potential checks divide by :math:`\\|\\tilde H\\|_F + E_0` with the energy
+scale :math:`E_0 = m_{tot} |g| L` [J] (total moving mass, gravity, length scale), so that a
+robot whose potential has a zero Hessian (no gravity, no springs; or a potential affine in
+every coordinate) does not divide by zero.
+
+The verdicts are evidence on the samples, not proofs: an assumption that fails on a sample
+fails (up to the tolerance), one that holds on every sample may still fail elsewhere.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError, NotInClassError, URDFError
+from .robot import _UNLIMITED, Robot
+
+__all__ = [
+    "CHUNK_BYTES",
+    "IN_CLASS",
+    "TOL_EXACT",
+    "TOL_RANK",
+    "AssumptionReport",
+    "AssumptionResult",
+    "check_assumptions",
+    "energy_scale",
+    "length_scale",
+]
+
+#: Tolerance of the identities that are exact in floating point when the assumption holds
+#: (A2, A3, A4, A6, A8): the relative residuals are then of the order of the machine
+#: epsilon (1e-16) times a few, far below this.
+TOL_EXACT = 1e-8
+
+#: Lower bound on the A9 margins (smallest singular value of m_au relative to the largest;
+#: smallest eigenvalue of the Hessian of V_u, with one sign, relative to its scale).
+TOL_RANK = 1e-8
+
+#: The assumptions whose conjunction is ``AssumptionReport.in_class`` (Props 1-3 of the paper).
+IN_CLASS = ("A1", "A2", "A3", "A4", "A6")
+
+#: Memory budget [bytes] of the per-sample arrays held at once (dominated by two slices
+#: of dM/dq, 2 n^2 m numbers a sample); samples are processed in chunks within it.
+CHUNK_BYTES = 32 * 2**20
+
+_DESCRIPTIONS = {
+    "A1": "input matrix constant, G = [0; I_m] in q = (q_u, q_a)",
+    "A2": "M(q) depends only on q_u",
+    "A3": "m_aa constant",
+    "A4": "V(q) = V_a(q_a) + V_u(q_u), V_u bounded below",
+    "A6": "rows of m_aa^-1 m_au(q_u) are gradient fields",
+    "A8": "V_a(q_a) affine",
+    "A9": "rank m_au(q_u) = s and grad V_u injective",
+}
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class AssumptionResult:
+    """Outcome of one assumption.
+
+    Attributes:
+        name: label in the paper ("A2").
+        description: the assumption in words.
+        holds: verdict on the samples.
+        residual: relative (dimensionless) residual, defined per assumption in
+            :func:`check_assumptions`.
+        tolerance: threshold it is compared with.
+        worst_q: configuration (size n, order ``coordinate_names``) where the residual is
+            worst, or ``None`` when the verdict is structural.
+        message: the verdict in words, with numbers.
+        sense: ``"<="`` when the assumption holds iff ``residual <= tolerance`` (a defect
+            measure), ``">="`` when it holds iff ``residual >= tolerance`` (a margin, A9).
+        structural: the verdict follows from the structure (sizes, joint types) rather than
+            from the samples.
+    """
+
+    name: str
+    description: str
+    holds: bool
+    residual: float
+    tolerance: float
+    worst_q: np.ndarray | None
+    message: str
+    sense: str = "<="
+    structural: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable dict (``worst_q`` as a list or ``None``)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "holds": bool(self.holds),
+            "residual": float(self.residual),
+            "tolerance": float(self.tolerance),
+            "sense": self.sense,
+            "structural": bool(self.structural),
+            "worst_q": None if self.worst_q is None else [float(x) for x in self.worst_q],
+            "message": self.message,
+        }
+
+
+def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
+    if x is None:
+        return "-"
+    text = "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
+    if width is not None and len(text) > width:
+        text = text[: width - 4] + " ...]"
+    return text
+
+
+@dataclass(frozen=True)
+class AssumptionReport:
+    """The results of :func:`check_assumptions` for one robot.
+
+    Attributes:
+        results: one :class:`AssumptionResult` per assumption, in the order A1, A2, A3,
+            A4, A6, A8, A9.
+        samples: number of sampled configurations.
+        seed: seed of the generator (``numpy.random.default_rng``).
+        domain: sampling box ``(lower, upper)``, arrays of size n [rad] or [m].
+        robot_name: name of the robot.
+        coordinate_names: joint of each coordinate, order ``q = (q_u, q_a)``.
+        s, m: numbers of unactuated and actuated coordinates.
+        length_scale: L [m] of the scaled coordinates (see the module docstring).
+        energy_scale: :math:`E_0 = m_{tot}|g|L` [J].
+    """
+
+    results: tuple[AssumptionResult, ...]
+    samples: int
+    seed: int
+    domain: tuple[np.ndarray, np.ndarray]
+    robot_name: str
+    coordinate_names: tuple[str, ...]
+    s: int
+    m: int
+    length_scale: float
+    energy_scale: float
+    _by_name: dict[str, AssumptionResult] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_by_name", {r.name: r for r in self.results})
+
+    def __getitem__(self, name: str) -> AssumptionResult:
+        try:
+            return self._by_name[name]
+        except KeyError:
+            raise KeyError(
+                f"no assumption {name!r} in the report; checked: " + ", ".join(self._by_name)
+            ) from None
+
+    def __iter__(self) -> Iterator[AssumptionResult]:
+        return iter(self.results)
+
+    def __len__(self) -> int:
+        return len(self.results)
+
+    @property
+    def in_class(self) -> bool:
+        """A1, A2, A3, A4 and A6 all hold: the PID-PBC of Props 1-3 applies."""
+        return all(self._by_name[a].holds for a in IN_CLASS)
+
+    def failed(self) -> list[AssumptionResult]:
+        """The results that do not hold, in order."""
+        return [r for r in self.results if not r.holds]
+
+    def raise_if_not_in_class(self) -> None:
+        """Raise :class:`NotInClassError` for the first of A1-A4, A6 that fails."""
+        for a in IN_CLASS:
+            r = self._by_name[a]
+            if not r.holds:
+                raise NotInClassError(a, r.residual, r.tolerance, r.worst_q, r.message)
+
+    # ------------------------------------------------------------------ rendering
+    def _domain_text(self, limit: int = 6) -> str:
+        lo, hi = self.domain
+        parts = [
+            f"{c} in [{a:.4g}, {b:.4g}]"
+            for c, a, b in zip(self.coordinate_names, lo, hi)
+        ]
+        if len(parts) > limit:
+            parts = parts[:limit] + [f"... ({len(self.coordinate_names)} coordinates)"]
+        return ", ".join(parts)
+
+    def _footer(self) -> str:
+        verdict = "yes" if self.in_class else "no (fails " + ", ".join(
+            a for a in IN_CLASS if not self._by_name[a].holds
+        ) + ")"
+        return (
+            f"In class (A1-A4, A6): {verdict}.\n"
+            f"Evidence on {self.samples} seeded samples (seed {self.seed}) of the domain "
+            f"{self._domain_text()}; not a proof.\n"
+            f"Residuals are relative, in scaled coordinates (prismatic lengths / L, "
+            f"L = {self.length_scale:.3g} m; energy scale E0 = {self.energy_scale:.3g} J)."
+        )
+
+    def __str__(self) -> str:
+        head = (
+            f"Assumptions of Romero et al. 2018 for robot {self.robot_name!r} "
+            f"(n={self.s + self.m}, s={self.s}, m={self.m}); "
+            f"q = (q_u, q_a) = ({', '.join(self.coordinate_names)})"
+        )
+        cols = ("assumption", "holds", "residual", "tolerance", "worst q", "message")
+        rows = []
+        for r in self.results:
+            rows.append(
+                (
+                    r.name,
+                    "yes" if r.holds else "NO",
+                    f"{r.residual:.3g}",
+                    f"{r.sense} {r.tolerance:.0e}",
+                    _fmt_vec(r.worst_q, 36),
+                    r.message,
+                )
+            )
+        widths = [max(len(cols[i]), *(len(row[i]) for row in rows)) for i in range(5)]
+        fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
+        lines = [head, fmt.format(*cols), "  ".join("-" * w for w in widths) + "  " + "-" * 7]
+        lines += [fmt.format(*row) for row in rows]
+        lines += ["", self._footer()]
+        return "\n".join(lines)
+
+    def _repr_html_(self) -> str:
+        esc = html.escape
+        out = [
+            "<div class='pidpbc-assumptions'>",
+            f"<p>Assumptions of Romero et al. 2018 for robot <b>{esc(self.robot_name)}</b> "
+            f"(n={self.s + self.m}, s={self.s}, m={self.m}); q = (q_u, q_a) = "
+            f"({esc(', '.join(self.coordinate_names))})</p>",
+            "<table>",
+            "<thead><tr><th>assumption</th><th>holds</th><th>residual</th><th>tolerance</th>"
+            "<th>worst q</th><th>message</th></tr></thead>",
+            "<tbody>",
+        ]
+        for r in self.results:
+            color = "#1a7f37" if r.holds else "#cf222e"
+            out.append(
+                "<tr>"
+                f"<td title='{esc(r.description)}'>{esc(r.name)}</td>"
+                f"<td style='color:{color}'>{'yes' if r.holds else 'no'}</td>"
+                f"<td>{r.residual:.3g}</td>"
+                f"<td>{esc(r.sense)} {r.tolerance:.0e}</td>"
+                f"<td>{esc(_fmt_vec(r.worst_q))}</td>"
+                f"<td>{esc(r.message)}</td>"
+                "</tr>"
+            )
+        out += ["</tbody>", "</table>"]
+        out += [f"<p>{esc(line)}</p>" for line in self._footer().split("\n")]
+        out.append("</div>")
+        return "\n".join(out)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary (``json.dumps(report.to_dict())``)."""
+        lo, hi = self.domain
+        return {
+            "robot": self.robot_name,
+            "coordinate_names": list(self.coordinate_names),
+            "s": self.s,
+            "m": self.m,
+            "samples": self.samples,
+            "seed": self.seed,
+            "domain": {"lower": [float(x) for x in lo], "upper": [float(x) for x in hi]},
+            "length_scale": float(self.length_scale),
+            "energy_scale": float(self.energy_scale),
+            "in_class": self.in_class,
+            "results": [r.to_dict() for r in self.results],
+        }
+
+
+# --------------------------------------------------------------------------- scales
+def length_scale(robot: Robot) -> float:
+    """Length scale L [m] of a robot: the largest distance along the kinematic tree from
+    the first joint to a body's centre of mass.
+
+    .. math::
+
+        L = \\max_j \\Big( \\sum_{i \\in \\mathrm{path}(j)} \\|t_i\\| + \\|c_j\\| \\Big),
+
+    where :math:`t_i` are the translations of the joint placements on the path from the
+    root joint to joint j (the root joint's own placement in the world is excluded: it
+    does not change the robot's size) and :math:`c_j` is the centre of mass of the bodies
+    moved by joint j in its frame. When every term vanishes (point masses at the joint
+    origins) L = 1 m.
+    """
+    model = robot.model
+    reach = np.zeros(model.njoints)
+    best = 0.0
+    for j in range(1, model.njoints):
+        parent = model.parents[j]
+        step = 0.0 if parent == 0 else float(np.linalg.norm(model.jointPlacements[j].translation))
+        reach[j] = reach[parent] + step
+        best = max(best, reach[j] + float(np.linalg.norm(model.inertias[j].lever)))
+    return best if best > 0.0 else 1.0
+
+
+def energy_scale(robot: Robot, length: float | None = None) -> float:
+    """Energy scale :math:`E_0 = m_{tot} |g| L` [J]: total moving mass [kg] times the
+    gravity magnitude [m/s^2] times the length scale L [m] (:func:`length_scale`)."""
+    length = length_scale(robot) if length is None else length
+    mass = sum(float(robot.model.inertias[j].mass) for j in range(1, robot.model.njoints))
+    return mass * float(np.linalg.norm(robot.gravity)) * length
+
+
+def _coordinate_scales(robot: Robot, length: float) -> np.ndarray:
+    return np.array([length if k == "prismatic" else 1.0 for k in robot.joint_kinds])
+
+
+def _unlimited(robot: Robot) -> np.ndarray:
+    """Mask of the coordinates whose joint has no finite position limits (continuous
+    joints and revolute/prismatic joints without usable URDF limits)."""
+    model = robot.model
+    jid_of = {model.names[j]: j for j in range(1, model.njoints)}
+    out = np.zeros(robot.n, dtype=bool)
+    for i, (c, kind) in enumerate(zip(robot.coordinate_names, robot.joint_kinds)):
+        if kind == "continuous":
+            out[i] = True
+            continue
+        iq = model.joints[jid_of[c]].idx_q
+        lo = float(model.lowerPositionLimit[iq])
+        hi = float(model.upperPositionLimit[iq])
+        limited = (
+            math.isfinite(lo) and math.isfinite(hi) and abs(lo) < _UNLIMITED
+            and abs(hi) < _UNLIMITED and hi > lo
+        )
+        out[i] = not limited
+    return out
+
+
+# --------------------------------------------------------------------------- inputs
+def _resolve_domain(robot: Robot, domain: Any) -> tuple[np.ndarray, np.ndarray]:
+    n = robot.n
+    names = robot.coordinate_names
+    lo, hi = (np.array(x, dtype=float) for x in robot.default_domain())
+    if domain is None:
+        pass
+    elif isinstance(domain, Mapping):
+        for key, bounds in domain.items():
+            if key not in names:
+                raise ConfigurationError(
+                    f"domain names unknown joint {key!r}; the coordinates are: "
+                    + ", ".join(repr(c) for c in names)
+                )
+            try:
+                b = np.asarray(bounds, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise ConfigurationError(
+                    f"domain of {key!r} must be a pair (lower, upper) of numbers, got {bounds!r}"
+                ) from exc
+            if b.shape != (2,):
+                raise ConfigurationError(
+                    f"domain of {key!r} has shape {b.shape}; expected a pair (lower, upper)"
+                )
+            i = names.index(key)
+            lo[i], hi[i] = b
+    else:
+        try:
+            arr = [np.asarray(x, dtype=float) for x in domain]
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(
+                "domain must be None, a box (lower, upper) of two arrays of shape "
+                f"({n},), or a dict joint -> (lower, upper); got {domain!r}"
+            ) from exc
+        if len(arr) != 2:
+            raise ConfigurationError(
+                f"domain has {len(arr)} entries; expected a box (lower, upper) of two arrays "
+                f"of shape ({n},)"
+            )
+        for what, x in zip(("lower", "upper"), arr):
+            if x.shape != (n,):
+                raise ConfigurationError(
+                    f"domain {what} bound has shape {x.shape}; expected ({n},) "
+                    f"(coordinates {names})"
+                )
+        lo, hi = arr[0].copy(), arr[1].copy()
+    bad = ~(np.isfinite(lo) & np.isfinite(hi))
+    if np.any(bad):
+        raise ConfigurationError(
+            "domain bounds must be finite; non-finite for "
+            + ", ".join(repr(names[i]) for i in np.flatnonzero(bad))
+        )
+    inverted = lo > hi
+    if np.any(inverted):
+        raise ConfigurationError(
+            "domain lower bound exceeds the upper bound for "
+            + ", ".join(f"{names[i]!r} ({lo[i]:.4g} > {hi[i]:.4g})" for i in np.flatnonzero(inverted))
+        )
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
+
+
+def _check_samples(samples: Any) -> int:
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
+        raise ConfigurationError(f"samples must be a positive integer, got {samples!r}")
+    return int(samples)
+
+
+def _check_seed(seed: Any) -> int:
+    if seed is None:
+        return int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ConfigurationError(f"seed must be a non-negative integer or None, got {seed!r}")
+    return int(seed)
+
+
+# --------------------------------------------------------------------------- sampling
+@dataclass
+class _Metrics:
+    """Per-sample quantities, each an array over the samples."""
+
+    r2: np.ndarray  # A2 residual per sample
+    k2: np.ndarray  # index (in q) of the worst actuated coordinate
+    r3: np.ndarray
+    k3: np.ndarray
+    r4: np.ndarray  # cross Hessian residual
+    slope: np.ndarray  # (N, n): |g~_i(q_u, 0)| / (|g~| + E0), unactuated entries only
+    r6: np.ndarray
+    i6: np.ndarray  # worst row (actuated index 0..m-1)
+    r8: np.ndarray
+    sv_min: np.ndarray  # extreme singular values of m~_au [kg m^2] (NaN when s > m)
+    sv_max: np.ndarray
+    det_sign: np.ndarray  # sign of det m~_au when s == m, else 0
+    lam_min: np.ndarray  # extreme eigenvalues of H~_uu(q_u, 0) [J]
+    lam_max: np.ndarray
+
+
+def _fro(x: np.ndarray, axes: tuple[int, int]) -> np.ndarray:
+    return np.sqrt(np.sum(x * x, axis=axes))
+
+
+def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """num / den with 0 / 0 := 0 (a zero quantity relative to a zero scale)."""
+    out = np.zeros(np.broadcast(num, den).shape)
+    np.divide(num, den, out=out, where=den > 0.0)
+    return out
+
+
+def _evaluate(
+    robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float
+) -> _Metrics:
+    """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n) and reduce them."""
+    B, n = Q.shape
+    s, m = robot.s, robot.m
+    M = np.empty((B, n, n))
+    # Only two slices of dM/dq enter the checks: D_ka[b, i, j, k] = dM_ij/dq_{s+k} (the
+    # actuated directions, A2) and D_ra[b, i, j, k] = dM_{s+i, j}/dq_k (the actuated rows,
+    # A3 and A6). Keeping them instead of the (n, n, n) tensor bounds the memory by O(n^2 m).
+    D_ka = np.empty((B, n, n, m))
+    D_ra = np.empty((B, m, n, n))
+    H = np.empty((B, n, n))
+    Hu0 = np.empty((B, s, s))
+    Ha0 = np.empty((B, n, n))
+    gu0 = np.empty((B, n))
+    for b, q in enumerate(Q):
+        qu0 = q.copy()
+        qu0[s:] = 0.0
+        q0a = q.copy()
+        q0a[:s] = 0.0
+        M[b] = robot.mass_matrix(q)
+        D = robot.mass_matrix_derivatives(q)
+        D_ka[b] = D[:, :, s:]
+        D_ra[b] = D[s:]
+        # Free the (n, n, n) tensor before the next sample allocates one: reusing the block
+        # avoids fresh page faults, which cost as much as the derivatives for n ~ 100.
+        del D
+        H[b] = robot.potential_hessian(q)
+        Hu0[b] = robot.potential_hessian(qu0)[:s, :s]
+        Ha0[b] = robot.potential_hessian(q0a)
+        gu0[b] = robot.potential_gradient(qu0)
+    finite = (
+        np.isfinite(M).all(axis=(1, 2)) & np.isfinite(D_ka).all(axis=(1, 2, 3))
+        & np.isfinite(D_ra).all(axis=(1, 2, 3)) & np.isfinite(H).all(axis=(1, 2))
+        & np.isfinite(Ha0).all(axis=(1, 2)) & np.isfinite(gu0).all(axis=1)
+    )
+    if not np.all(finite):
+        bad = int(np.flatnonzero(~finite)[0])
+        raise URDFError(
+            "Pinocchio returned non-finite inertia or potential derivatives at q = "
+            + np.array2string(Q[bad], precision=4, separator=", ")
+            + ": the model's inertial parameters or joint placements are not usable",
+            robot.source,
+        )
+
+    L2 = ell[:, None] * ell[None, :]
+    la = ell[s:]
+    Ms = M * L2
+    D_ka = D_ka * (L2[:, :, None] * la)  # dM~/dq~_k, k actuated
+    D_ra = D_ra * (la[:, None, None] * ell[None, :, None] * ell[None, None, :])
+    Hs = H * L2
+    Hu0s = Hu0 * L2[:s, :s]
+    Ha0s = Ha0 * L2
+    gs = gu0 * ell
+
+    # A2: |dM~/dq~_k|_F / |M~|_F over the actuated k.
+    normM = _fro(Ms, (1, 2))
+    ra = _fro(D_ka, (1, 2)) / normM[:, None]  # (B, m)
+    k2 = s + np.argmax(ra, axis=1)
+    r2 = np.max(ra, axis=1)
+    # A3: |dm~_aa/dq~_k|_F / |m~_aa|_F over every k.
+    normMaa = _fro(Ms[:, s:, s:], (1, 2))
+    rk = _fro(D_ra[:, :, s:, :], (1, 2)) / normMaa[:, None]  # (B, n)
+    k3 = np.argmax(rk, axis=1)
+    r3 = np.max(rk, axis=1)
+    # A4 (cross Hessian) and A8 (Hessian of V_a) relative to |H~|_F + E0.
+    r4 = _ratio(_fro(Hs[:, :s, s:], (1, 2)), _fro(Hs, (1, 2)) + e0)
+    r8 = _ratio(_fro(Ha0s[:, s:, s:], (1, 2)), _fro(Ha0s, (1, 2)) + e0)
+    # A4, bounded below: slope of V_u along each unactuated coordinate.
+    slope = np.zeros((B, n))
+    slope[:, :s] = _ratio(np.abs(gs[:, :s]), (np.linalg.norm(gs[:, :s], axis=1) + e0)[:, None])
+
+    maa = Ms[:, s:, s:]
+    mau = Ms[:, s:, :s]
+    try:
+        Gam = np.linalg.solve(maa, mau)  # (B, m, s)
+    except np.linalg.LinAlgError as exc:
+        raise URDFError(
+            "the actuated block m_aa of the inertia matrix is singular at a sampled "
+            "configuration: the bodies moved by the actuated joints carry no inertia",
+            robot.source,
+        ) from exc
+    # A6: J[b, i, j, k] = d Gam~_ij / d q~_uk = m_aa^-1 (dm_au/dq_k - dm_aa/dq_k Gam).
+    if s > 1:
+        T = D_ra[:, :, :s, :s] - np.einsum("bipk,bpj->bijk", D_ra[:, :, s:, :s], Gam)
+        J = np.linalg.solve(maa, T.reshape(B, m, s * s)).reshape(B, m, s, s)
+        asym = _fro(J - np.swapaxes(J, 2, 3), (2, 3))  # (B, m)
+        den = _fro(J, (2, 3)) + np.linalg.norm(Gam, axis=2)
+        rr = _ratio(asym, den)
+        i6 = np.argmax(rr, axis=1)
+        r6 = np.max(rr, axis=1)
+    else:
+        i6 = np.zeros(B, dtype=int)
+        r6 = np.zeros(B)
+    # A9: rank of m~_au and definiteness of the Hessian of V_u.
+    if s <= m:
+        sv = np.linalg.svd(mau, compute_uv=False)  # (B, s), descending
+        sv_min, sv_max = sv[:, -1], sv[:, 0]
+    else:
+        sv_min = sv_max = np.full(B, np.nan)
+    det_sign = np.linalg.slogdet(mau)[0] if s == m else np.zeros(B)
+    lam = np.linalg.eigvalsh(Hu0s)
+    return _Metrics(
+        r2, k2, r3, k3, r4, slope, r6, i6, r8, sv_min, sv_max, det_sign, lam[:, 0], lam[:, -1]
+    )
+
+
+def _concat(parts: list[_Metrics]) -> _Metrics:
+    fields = _Metrics.__dataclass_fields__
+    return _Metrics(**{f: np.concatenate([getattr(p, f) for p in parts]) for f in fields})
+
+
+# --------------------------------------------------------------------------- checks
+def check_assumptions(
+    robot: Robot,
+    samples: int = 256,
+    seed: int | None = 0,
+    domain: Any = None,
+) -> AssumptionReport:
+    """Test assumptions A1-A4, A6, A8 and A9 of Romero et al. 2018 on sampled configurations.
+
+    The configurations are ``samples`` points drawn uniformly from the box ``domain`` by
+    ``numpy.random.default_rng(seed)``. All residuals are dimensionless and computed in
+    the scaled coordinates of the module docstring (tilde quantities); "max" is over the
+    samples q.
+
+    * **A1** (structural): every coordinate is a one-DOF revolute or prismatic joint
+      coordinate and each actuator is a force or torque on its own coordinate (the
+      :class:`Robot` rejects anything else), so in the order q = (q_u, q_a) the input
+      matrix is the constant :math:`G = [0_{s\\times m};\\ I_m]`. Residual 0.
+    * **A2**: :math:`r = \\max_q \\max_{k \\in a}
+      \\|\\partial\\tilde M/\\partial\\tilde q_k\\|_F / \\|\\tilde M\\|_F`, the relative
+      change of M per unit of an actuated scaled coordinate (per radian for a revolute
+      joint, per length L for a prismatic one).
+    * **A3**: :math:`r = \\max_q \\max_{k} \\|\\partial\\tilde m_{aa}/\\partial\\tilde q_k\\|_F
+      / \\|\\tilde m_{aa}\\|_F` over all coordinates k.
+    * **A4**: :math:`r = \\max(r_\\times, r_b)` with the cross-Hessian residual
+      :math:`r_\\times = \\max_q \\|\\tilde H_{ua}(q)\\|_F / (\\|\\tilde H(q)\\|_F + E_0)`,
+      :math:`\\tilde H_{ua} = \\Lambda_u\\,\\partial^2 V/\\partial q_u\\partial q_a\\,\\Lambda_a`
+      (zero iff V splits as V_a + V_u), and the bounded-below residual :math:`r_b`.
+      :math:`V_u(q_u) = V(q_u, 0)` is bounded below on every coordinate that is revolute
+      (gravity is periodic in an angle) or has finite joint limits. An unactuated
+      coordinate i that is prismatic, without finite limits and without a spring is a
+      straight line along which the subtree translates rigidly, so
+      :math:`V_u(q_u + t e_i) = V_u(q_u) + t\\,\\partial_i V_u(q_u)` exactly: V_u is
+      unbounded below iff :math:`\\partial_i V_u \\ne 0` somewhere, and
+      :math:`r_b = \\max_q |\\tilde g_i(q_u, 0)| / (\\|\\tilde g_u(q_u, 0)\\| + E_0)`. A
+      negative spring :math:`k_i < 0` on an unactuated coordinate without finite limits
+      makes V_u unbounded below too (:math:`r_b = |k_i|\\ell_i^2 / (|k_i|\\ell_i^2 + E_0)`,
+      structural). This is a test for the common ways V_u is unbounded (gravity along a
+      free slider), not a proof of boundedness.
+    * **A6**: with :math:`\\Gamma = \\tilde m_{aa}^{-1}\\tilde m_{au}` (m x s) and
+      :math:`J_i = \\partial \\Gamma_{i\\cdot}/\\partial\\tilde q_u` (s x s), the Jacobian of
+      row i, :math:`r = \\max_q \\max_i \\|J_i - J_i^\\top\\|_F / (\\|J_i\\|_F +
+      \\|\\Gamma_{i\\cdot}\\|)`, where :math:`\\partial\\Gamma/\\partial q_k =
+      m_{aa}^{-1}(\\partial m_{au}/\\partial q_k - \\partial m_{aa}/\\partial q_k\\,\\Gamma)`.
+      Under A3 this is the paper's condition on the rows of m_au (m_aa is constant and
+      invertible) and it is what makes V_N of eq. dotvn exist. For s = 1 a 1 x 1 Jacobian
+      is symmetric: A6 holds structurally (residual 0).
+    * **A8**: :math:`r = \\max_q \\|\\tilde H_{aa}(0, q_a)\\|_F /
+      (\\|\\tilde H(0, q_a)\\|_F + E_0)`: zero iff :math:`V_a(q_a) = V(0, q_a) - V(0, 0)` is
+      affine.
+    * **A9** (a margin: holds iff :math:`r \\ge` tolerance): :math:`r = \\min(\\rho,
+      \\mu)` with the rank margin :math:`\\rho = \\min_q \\sigma_{min}(\\tilde m_{au}(q)) /
+      \\max_q \\sigma_{max}(\\tilde m_{au}(q))` over the s singular values
+      (:math:`\\rho = 0`, structurally, when s > m: rank m_au <= m < s). When s = m and
+      :math:`\\det \\tilde m_{au}` takes both signs on the samples, m_au is singular on the
+      segment between two of them (the box is convex, det is continuous): the zero is
+      located by bisection and enters :math:`\\rho` (it is then ~0). The injectivity margin
+      :math:`\\mu = \\max(\\min_q \\lambda_{min}, \\min_q(-\\lambda_{max})) /
+      (\\max_q \\|\\tilde H_{uu}\\|_2 + E_0)` of the eigenvalues of the Hessian of V_u at
+      (q_u, 0). :math:`\\mu > 0` means the Hessian is definite with one sign on every
+      sample, which on a convex box implies that :math:`\\nabla V_u` is strictly monotone,
+      hence injective (a sufficient test).
+
+    Args:
+        robot: the robot.
+        samples: number of sampled configurations (>= 1).
+        seed: seed of ``numpy.random.default_rng``; ``None`` draws a fresh seed, recorded
+            in the report.
+        domain: ``None`` for :meth:`Robot.default_domain`; a box ``(lower, upper)`` of two
+            arrays of size n in the order ``robot.coordinate_names`` [rad] or [m]; or a
+            dict ``{joint: (lower, upper)}`` overriding the default box for some joints.
+            ``lower == upper`` fixes a coordinate.
+
+    Returns:
+        An :class:`AssumptionReport`; ``report.in_class`` is A1-A4 and A6 all holding.
+
+    Raises:
+        ConfigurationError: invalid ``samples``, ``seed`` or ``domain``.
+        URDFError: Pinocchio's quantities are non-finite or m_aa is singular at a sample.
+
+    Cost per sample: one ``crba``, n ``computeRNEADerivatives`` (the dominant term), three
+    ``computeGeneralizedGravityDerivatives`` and one ``computeGeneralizedGravity``; the
+    reductions are vectorised over chunks of samples.
+    """
+    if not isinstance(robot, Robot):
+        raise ConfigurationError(
+            f"check_assumptions expects a pidpbc_pin.Robot, got {type(robot).__name__}"
+        )
+    samples = _check_samples(samples)
+    seed = _check_seed(seed)
+    lo, hi = _resolve_domain(robot, domain)
+    n, s, m = robot.n, robot.s, robot.m
+    rng = np.random.default_rng(seed)
+    Q = lo + (hi - lo) * rng.random((samples, n))
+
+    L = length_scale(robot)
+    e0 = energy_scale(robot, L)
+    ell = _coordinate_scales(robot, L)
+    chunk = max(1, CHUNK_BYTES // (8 * (2 * n * n * m + 4 * n * n)))
+    met = _concat([_evaluate(robot, Q[i : i + chunk], ell, e0) for i in range(0, samples, chunk)])
+
+    names = robot.coordinate_names
+    N = samples
+    results = [
+        _a1(robot),
+        _a2(robot, met, Q, N, L),
+        _a3(robot, met, Q, N, L),
+        _a4(robot, met, Q, names, s, N, ell, e0),
+        _a6(met, Q, names, s, N),
+        _a8(met, Q, s, N),
+        _a9(robot, met, Q, N, ell, e0),
+    ]
+    return AssumptionReport(
+        results=tuple(results),
+        samples=samples,
+        seed=seed,
+        domain=(lo, hi),
+        robot_name=robot.name,
+        coordinate_names=tuple(names),
+        s=s,
+        m=m,
+        length_scale=L,
+        energy_scale=e0,
+    )
+
+
+def _frozen(q: np.ndarray) -> np.ndarray:
+    q = np.array(q, dtype=float)
+    q.setflags(write=False)
+    return q
+
+
+def _result(name: str, holds: bool, residual: float, tol: float, worst: Any, message: str,
+            sense: str = "<=", structural: bool = False) -> AssumptionResult:
+    return AssumptionResult(
+        name=name,
+        description=_DESCRIPTIONS[name],
+        holds=bool(holds),
+        residual=float(residual),
+        tolerance=float(tol),
+        worst_q=None if worst is None else _frozen(worst),
+        message=message,
+        sense=sense,
+        structural=structural,
+    )
+
+
+def _a1(robot: Robot) -> AssumptionResult:
+    return _result(
+        "A1", True, 0.0, TOL_EXACT, None,
+        f"structural: all {robot.n} coordinates are one-DOF joint coordinates and each of "
+        f"the {robot.m} actuators acts on its own joint, so G = [0_{robot.s}x{robot.m}; "
+        f"I_{robot.m}] in the order (q_u, q_a)",
+        structural=True,
+    )
+
+
+def _unit(robot: Robot, i: int, L: float) -> str:
+    return f"per L = {L:.3g} m" if robot.joint_kinds[i] == "prismatic" else "per rad"
+
+
+def _a2(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float) -> AssumptionResult:
+    b = int(np.argmax(met.r2))
+    r = float(met.r2[b])
+    ki = int(met.k2[b])
+    k = robot.coordinate_names[ki]
+    if r <= TOL_EXACT:
+        msg = f"M does not depend on q_a: max |dM/dq_a|/|M| = {r:.3g} on {N} samples"
+    else:
+        msg = (f"M depends on actuated {k!r}: |dM/dq_{k}|/|M| = {r:.3g} {_unit(robot, ki, L)} "
+               "at the worst sample")
+    return _result("A2", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
+
+
+def _a3(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float) -> AssumptionResult:
+    b = int(np.argmax(met.r3))
+    r = float(met.r3[b])
+    ki = int(met.k3[b])
+    k = robot.coordinate_names[ki]
+    if r <= TOL_EXACT:
+        msg = f"m_aa is constant: max |dm_aa/dq|/|m_aa| = {r:.3g} on {N} samples"
+    else:
+        msg = (f"m_aa varies with {k!r}: |dm_aa/dq_{k}|/|m_aa| = {r:.3g} "
+               f"{_unit(robot, ki, L)} at the worst sample")
+    return _result("A3", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
+
+
+def _a4(robot: Robot, met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int,
+        ell: np.ndarray, e0: float) -> AssumptionResult:
+    b = int(np.argmax(met.r4))
+    r_cross = float(met.r4[b])
+    unlimited = _unlimited(robot)
+    k = np.array([robot.springs[c].stiffness if c in robot.springs else 0.0 for c in names])
+    sliders = [
+        i for i in range(s)
+        if robot.joint_kinds[i] == "prismatic" and unlimited[i] and k[i] == 0.0
+    ]
+    negative = [i for i in range(s) if unlimited[i] and k[i] < 0.0]
+    r_b, worst_b, why_b, structural_b = 0.0, None, "", False
+    if sliders:
+        sl = met.slope[:, sliders]
+        bb, jj = np.unravel_index(int(np.argmax(sl)), sl.shape)
+        r_b = float(sl[bb, jj])
+        if r_b > TOL_EXACT:
+            i = sliders[int(jj)]
+            worst_b = Q[bb].copy()
+            worst_b[s:] = 0.0
+            why_b = (f"V_u is unbounded below along the unactuated prismatic {names[i]!r} "
+                     f"(no limits, no spring): dV/dq = {robot.potential_gradient(worst_b)[i]:.3g}"
+                     f" N along a line where V_u is affine")
+    for i in negative:
+        kk = abs(float(k[i])) * ell[i] ** 2
+        r_neg = kk / (kk + e0)
+        if r_neg > r_b:
+            r_b, worst_b, structural_b = r_neg, None, True
+            why_b = (f"V_u is unbounded below: negative spring k = {float(k[i]):.3g} on the "
+                     f"unactuated {names[i]!r}, which has no limits")
+    holds = r_cross <= TOL_EXACT and r_b <= TOL_EXACT
+    parts = []
+    if r_cross > TOL_EXACT:
+        parts.append(f"V does not split as V_a + V_u: |d2V/dq_u dq_a|/(|H| + E0) = "
+                     f"{r_cross:.3g} at the worst sample")
+    if r_b > TOL_EXACT:
+        parts.append(why_b)
+    if holds:
+        checked = ", ".join(repr(names[i]) for i in sliders) or "none"
+        msg = (f"max cross Hessian |d2V/dq_u dq_a|/(|H| + E0) = {r_cross:.3g} on {N} samples; "
+               f"V_u bounded below (free unactuated sliders checked: {checked})")
+    else:
+        msg = "; ".join(parts)
+    if r_b > r_cross:
+        return _result("A4", holds, r_b, TOL_EXACT, worst_b, msg, structural=structural_b)
+    return _result("A4", holds, max(r_cross, r_b), TOL_EXACT, Q[b], msg)
+
+
+def _a6(met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int) -> AssumptionResult:
+    if s == 1:
+        return _result(
+            "A6", True, 0.0, TOL_EXACT, None,
+            "structural: s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is "
+            "1 x 1, hence symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
+            structural=True,
+        )
+    b = int(np.argmax(met.r6))
+    r = float(met.r6[b])
+    row = names[s + int(met.i6[b])]
+    if r <= TOL_EXACT:
+        msg = (f"Jacobians of the rows of m_aa^-1 m_au w.r.t. q_u are symmetric: max "
+               f"asymmetry {r:.3g} on {N} samples")
+    else:
+        msg = (f"row {row!r} of m_aa^-1 m_au is not a gradient field: |J - J^T|/(|J| + "
+               f"|row|) = {r:.3g} at the worst sample")
+    return _result("A6", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
+
+
+def _a8(met: _Metrics, Q: np.ndarray, s: int, N: int) -> AssumptionResult:
+    b = int(np.argmax(met.r8))
+    r = float(met.r8[b])
+    worst = Q[b].copy()
+    worst[:s] = 0.0
+    if r <= TOL_EXACT:
+        msg = f"V_a is affine: max |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} on {N} samples"
+    else:
+        msg = f"V_a is not affine: |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} at the worst sample"
+    return _result("A8", r <= TOL_EXACT, r, TOL_EXACT, worst, msg)
+
+
+def _scaled_mau(robot: Robot, q: np.ndarray, ell: np.ndarray) -> np.ndarray:
+    s = robot.s
+    M = robot.mass_matrix(q)
+    return M[s:, :s] * (ell[s:, None] * ell[None, :s])
+
+
+def _locate_rank_drop(
+    robot: Robot, qa: np.ndarray, qb: np.ndarray, ell: np.ndarray, steps: int = 60
+) -> np.ndarray:
+    """Bisect det m~_au along the segment [qa, qb], whose end points have opposite signs."""
+    sa = np.sign(np.linalg.det(_scaled_mau(robot, qa, ell)))
+    ta, tb = 0.0, 1.0
+    for _ in range(steps):
+        tm = 0.5 * (ta + tb)
+        sm = np.sign(np.linalg.det(_scaled_mau(robot, qa + tm * (qb - qa), ell)))
+        if sm == 0.0:
+            ta = tb = tm
+            break
+        if sm == sa:
+            ta = tm
+        else:
+            tb = tm
+    return qa + 0.5 * (ta + tb) * (qb - qa)
+
+
+def _a9(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, ell: np.ndarray,
+        e0: float) -> AssumptionResult:
+    s, m = robot.s, robot.m
+    # Injectivity margin of grad V_u from the Hessian of V_u at (q_u, 0).
+    scale = float(np.max(np.maximum(np.abs(met.lam_min), np.abs(met.lam_max)))) + e0
+    pos = float(np.min(met.lam_min))
+    neg = float(np.min(-met.lam_max))
+    if pos >= neg:
+        sign, margins = "positive", met.lam_min
+    else:
+        sign, margins = "negative", -met.lam_max
+    mu = float(max(pos, neg) / scale) if scale > 0.0 else 0.0
+    b_mu = int(np.argmin(margins))
+    worst_mu = Q[b_mu].copy()
+    worst_mu[s:] = 0.0
+    inj_ok = mu >= TOL_RANK
+    if inj_ok:
+        inj_msg = (f"Hessian of V_u {sign} definite on all samples (margin {mu:.3g}), so grad "
+                   "V_u is injective on the box")
+    elif max(abs(pos), abs(neg)) == 0.0:
+        inj_msg = ("the Hessian of V_u is zero on all samples (V_u affine): grad V_u is "
+                   "constant, not injective")
+    else:
+        inj_msg = (f"Hessian of V_u is not definite with one sign on all samples (eigenvalues "
+                   f"from {float(np.min(met.lam_min)):.3g} to {float(np.max(met.lam_max)):.3g} "
+                   "J): injectivity of grad V_u not established")
+    # Rank margin of m_au.
+    if s > m:
+        rho, worst_rho, rank_ok = 0.0, None, False
+        rank_msg = f"structural: rank m_au <= m = {m} < s = {s}"
+    else:
+        top = float(np.max(met.sv_max))
+        b_rho = int(np.argmin(met.sv_min))
+        rho = float(met.sv_min[b_rho] / top) if top > 0.0 else 0.0
+        worst_rho = Q[b_rho]
+        flips = s == m and np.any(met.det_sign > 0) and np.any(met.det_sign < 0)
+        if flips and rho >= TOL_RANK:
+            qa = Q[int(np.flatnonzero(met.det_sign > 0)[0])]
+            qb = Q[int(np.flatnonzero(met.det_sign < 0)[0])]
+            worst_rho = _locate_rank_drop(robot, qa, qb, ell)
+            sv = np.linalg.svd(_scaled_mau(robot, worst_rho, ell), compute_uv=False)
+            rho = min(rho, float(sv[-1]) / max(top, float(sv[0])))
+            rank_msg = (f"m_au is singular inside the box: det m_au changes sign between "
+                        f"samples, zero located by bisection (sigma_min/sigma_max = {rho:.3g})")
+        elif rho >= TOL_RANK:
+            rank_msg = f"rank m_au = s = {s}: min sigma_min / max sigma_max = {rho:.3g}"
+        else:
+            rank_msg = f"m_au loses rank: sigma_min / max sigma_max = {rho:.3g} at a sample"
+        rank_ok = rho >= TOL_RANK
+    if rank_ok and inj_ok:
+        msg = f"{rank_msg}; {inj_msg}"
+    elif not rank_ok and not inj_ok:
+        msg = f"both parts fail: {rank_msg}; {inj_msg}"
+    elif not rank_ok:
+        msg = f"rank part fails: {rank_msg} (injectivity: {inj_msg})"
+    else:
+        msg = f"injectivity part fails: {inj_msg} (rank: {rank_msg})"
+    holds = rank_ok and inj_ok
+    if rho <= mu:
+        return _result("A9", holds, rho, TOL_RANK, worst_rho, msg, ">=", structural=s > m)
+    return _result("A9", holds, mu, TOL_RANK, worst_mu, msg, ">=")
