@@ -264,6 +264,15 @@ def test_cart_moves_down_the_slope_as_q_a_grows():
     assert heights[0] > heights[1] > heights[2]
 
 
+@pytest.mark.parametrize("name", NAMES)
+def test_load_model_reads_the_package_data_or_generates(name):
+    assert pp.load_model(name).urdf_xml == models.urdf_path(name).read_text(encoding="utf-8")
+    overrides = dict(list(CUSTOM[name].items())[:1])
+    robot = pp.load_model(name, **overrides)
+    assert robot.urdf_xml == getattr(models, name)(**overrides)
+    assert robot.urdf_xml != models.urdf_path(name).read_text(encoding="utf-8")
+
+
 def test_springs_and_gravity_come_from_the_registry():
     robot = pp.load_model("two_mass_spring", stiffness=7.0, base_stiffness=1.5)
     assert robot.springs["spring"].stiffness == 7.0
