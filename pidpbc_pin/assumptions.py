@@ -943,6 +943,8 @@ def _a9(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, ell: np.ndarray,
     else:
         msg = f"injectivity part fails: {inj_msg} (rank: {rank_msg})"
     holds = rank_ok and inj_ok
+    if s > m:  # decided by the sizes alone, whatever the samples say about V_u
+        return _result("A9", False, 0.0, TOL_RANK, None, msg, ">=", structural=True)
     if rho <= mu:
-        return _result("A9", holds, rho, TOL_RANK, worst_rho, msg, ">=", structural=s > m)
+        return _result("A9", holds, rho, TOL_RANK, worst_rho, msg, ">=")
     return _result("A9", holds, mu, TOL_RANK, worst_mu, msg, ">=")
