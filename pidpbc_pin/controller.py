@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from . import _kernels
 from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError
 from .robot import Robot
 
@@ -236,6 +237,10 @@ class PIDPBC:
             self._z1_eq = -gains.ke * np.linalg.solve(self.KI, self._s_a)
         self._z1_eq.setflags(write=False)
         self._G = np.vstack([np.zeros((s, m)), np.eye(m)])
+        self._zero_n = np.zeros(n)
+        self._kparams, self._kgains = _kernels.pack(
+            s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self.KP, self.KI, self.KD
+        )
         if self.derivative == "exact":
             detK = self.det_gain(q_star)
             if abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m:
@@ -407,29 +412,68 @@ class PIDPBC:
         z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
         return self._torque(q, v, z1, None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m))
 
-    def _torque(self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None) -> np.ndarray:
-        s = self._s
+    def _torque(
+        self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None
+    ) -> np.ndarray:
         g = self.gains
-        t = self._terms(q, v)
         if self.derivative == "filtered":
+            s = self._s
             if z2 is None:
                 raise ConfigurationError("derivative='filtered' needs the filter state z2")
+            t = self._terms(q, v)
             yd = self._gamma(t.X) @ v
             u = -(self.KP @ yd + self.KI @ z1 + self.KD @ (self.filter_a * (yd - z2))) / g.ke
-        else:
-            S, Gam = self._drift(q, v, t)
-            yd = Gam @ v
-            K = self._K(t.M, t.X)
-            detK = np.linalg.det(K)
-            if not np.isfinite(detK) or abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(g.ke) ** self._m:
-                raise GainError(
-                    f"K(q_u) is singular at q = {np.array2string(q, precision=4)} "
-                    f"(det K = {detK:.3g}): A5 fails there"
-                )
-            u = np.linalg.solve(K, -self.KP @ yd - self.KI @ z1 - S)
-        if self.cancel_potential:
-            return u + t.grad_V[s:]
-        return u
+            return u + t.grad_V[s:] if self.cancel_potential else u
+        tau, detK, _ = self._torque_exact(q, v, z1)
+        self._check_det(q, detK)
+        return tau
+
+    def _check_det(self, q: np.ndarray, detK: float) -> None:
+        if not np.isfinite(detK) or abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(self.gains.ke) ** self._m:
+            raise GainError(
+                f"K(q_u) is singular at q = {np.array2string(q, precision=4)} "
+                f"(det K = {detK:.3g}): A5 fails there"
+            )
+
+    def evaluate(
+        self, q: Any, v: Any, z1: Any, z2: Any = None
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(tau, y_d, det K) in one pass over the dynamics: what a simulator needs each step.
+
+        det K is ``nan`` for the filtered derivative (no K to invert).
+        """
+        robot = self.robot
+        q = robot._check_vector(q)
+        v = robot._check_vector(v, "v")
+        z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
+        if self.derivative == "filtered":
+            z2 = None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m)
+            tau = self._torque(q, v, z1, z2)
+            return tau, self.y_d(q, v), float("nan")
+        tau, detK, yd = self._torque_exact(q, v, z1)
+        self._check_det(q, detK)
+        return tau, yd, float(detK)
+
+    def _torque_exact(
+        self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, *, compiled: bool = True
+    ) -> tuple[np.ndarray, float, np.ndarray]:
+        """(tau, det K, y_d) of eq. bark from one call each of crba, Coriolis and gravity."""
+        robot = self.robot
+        model, data = robot.model, robot.data
+        qp = robot._configuration(q)
+        Mu = pin.crba(model, data, qp)
+        C = pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v))
+        gp = pin.computeGeneralizedGravity(model, data, qp)
+        spring = robot._k * (q - robot._rest) if robot._has_springs else self._zero_n
+        if compiled:
+            return _kernels.torque_exact(
+                Mu, C, gp, spring, robot._idx, v, z1, self._kparams, self._kgains
+            )
+        g = self.gains
+        return _kernels.torque_exact_numpy(
+            Mu, C, gp, spring, robot._idx, v, z1, self._s, g.ke, g.ka, g.ku,
+            self.KP, self.KI, self.KD, self.cancel_potential,
+        )
 
     def controller_rates(
         self, q: Any, v: Any, z1: Any, z2: Any = None

@@ -475,6 +475,15 @@ class Robot:
     # ------------------------------------------------------------------ coordinates
     def _check_vector(self, x: Any, what: str = "q", size: int | None = None) -> np.ndarray:
         size = self.n if size is None else size
+        if (
+            type(x) is np.ndarray
+            and x.dtype == np.float64
+            and x.shape == (size,)
+            and math.isfinite(x.dot(x))
+        ):
+            # fast path for hot loops; an overflow of the dot product (|x| > 1e154) only
+            # sends x to the full check below
+            return x
         arr = np.asarray(x, dtype=float)
         if arr.ndim != 1 or arr.shape[0] != size:
             names = self.coordinate_names if size == self.n else None

@@ -454,3 +454,22 @@ def test_bad_state_input_is_named(incline):
         ctrl.torque([np.nan, 0], [0, 0], [0])
     with pytest.raises(pp.ConfigurationError, match="derivative must be"):
         pp.PIDPBC(incline, PAPER_GAINS, [0.0, 0.0], derivative="numerical")
+
+
+# ---------------------------------------------------------------------------- kernels
+@pytest.mark.parametrize("cancel", [True, False])
+@pytest.mark.parametrize("name", ["cart_pendulum_incline", "overhead_crane", "inertia_wheel_pendulum",
+                                  "two_mass_spring"])
+def test_compiled_and_numpy_kernels_agree(name, cancel):
+    robot = pp.load_model(name)
+    ctrl = pp.PIDPBC(robot, _gains_for(robot), _equilibrium(robot), cancel_potential=cancel)
+    rng = np.random.default_rng(7)
+    for q, v in _states(robot, rng, count=4):
+        z1 = rng.standard_normal(robot.m)
+        tau_c, det_c, yd_c = ctrl._torque_exact(q, v, z1, compiled=True)
+        tau_n, det_n, yd_n = ctrl._torque_exact(q, v, z1, compiled=False)
+        assert np.allclose(tau_c, tau_n, rtol=1e-10, atol=1e-10)
+        assert det_c == pytest.approx(det_n, rel=1e-10)
+        assert np.allclose(yd_c, ctrl.y_d(q, v), rtol=1e-12, atol=1e-12)
+        tau, yd, det = ctrl.evaluate(q, v, z1)
+        assert np.allclose(tau, tau_c) and det == pytest.approx(det_c)

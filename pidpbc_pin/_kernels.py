@@ -1,0 +1,228 @@
+"""The post-processing of the exact-derivative torque law, in one function.
+
+Given M (upper triangle as ``pin.crba`` leaves it), C, grad V and the state, it evaluates
+
+.. math::
+
+    \\Gamma = [(k_a - k_u) X,\\; k_a I],\\quad X = m_{aa}^{-1} m_{au},\\qquad
+    [Y \\mid \\ddot q_0] = M^{-1} [G \\mid r],\\quad
+    r = -C\\dot q - \\begin{bmatrix}\\nabla_u V \\\\ 0\\end{bmatrix}
+    \\ (\\text{or } -C\\dot q - \\nabla V \\text{ without cancellation}),
+
+    K = k_e I + K_D \\Gamma Y,\\qquad
+    S = K_D\\big(\\Gamma \\ddot q_0 + (k_a - k_u)\\dot X \\dot q_u\\big),\\qquad
+    \\dot X = m_{aa}^{-1}(\\dot m_{au} - \\dot m_{aa} X),\\ \\dot M = C + C^\\top,
+
+    K u = -K_P y_d - K_I z_1 - S,\\qquad \\tau = u + \\nabla_a V \\ (\\text{or } u).
+
+Small-matrix NumPy calls cost about a microsecond each, several times the Pinocchio calls
+of a 2-DOF robot; when Numba is installed (``pip install pidpbc_pin[fast]``) the same
+function is compiled (:data:`HAVE_NUMBA`). Both paths are tested to agree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["HAVE_NUMBA", "pack", "torque_exact", "torque_exact_numpy"]
+
+
+def torque_exact_numpy(
+    M_upper: np.ndarray,
+    C: np.ndarray,
+    g_pin: np.ndarray,
+    spring_grad: np.ndarray,
+    idx: np.ndarray,
+    v: np.ndarray,
+    z1: np.ndarray,
+    s: int,
+    ke: float,
+    ka: float,
+    ku: float,
+    KP: np.ndarray,
+    KI: np.ndarray,
+    KD: np.ndarray,
+    cancel: bool,
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """(tau, det K, y_d) of the exact-derivative law.
+
+    ``M_upper``, ``C`` and ``g_pin`` are Pinocchio's (its velocity order); ``idx[i]`` is the
+    Pinocchio index of the paper's coordinate i; ``spring_grad`` and ``v`` are in the paper's
+    order.
+    """
+    n = M_upper.shape[0]
+    m = n - s
+    M = np.triu(M_upper) + np.triu(M_upper, 1).T
+    M = M[np.ix_(idx, idx)]
+    C = C[np.ix_(idx, idx)]
+    grad_V = g_pin[idx] + spring_grad
+    m_aa = M[s:, s:]
+    R = np.zeros((n, m + 1))
+    R[s:, :m] = np.eye(m)
+    r = -C @ v
+    if cancel:
+        r[:s] -= grad_V[:s]
+    else:
+        r -= grad_V
+    R[:, m] = r
+    Y = np.linalg.solve(M, R)
+    Mdot = C + C.T
+    # one solve with m_aa for X and the numerator of Xdot
+    W = np.linalg.solve(m_aa, np.hstack([M[s:, :s], Mdot[s:, :s]]))
+    X = W[:, :s]
+    Xdot = W[:, s:] - np.linalg.solve(m_aa, Mdot[s:, s:] @ X)
+    GY = (ka - ku) * (X @ Y[:s]) + ka * Y[s:]
+    K = ke * np.eye(m) + KD @ GY[:, :m]
+    S = KD @ (GY[:, m] + (ka - ku) * (Xdot @ v[:s]))
+    yd = (ka - ku) * (X @ v[:s]) + ka * v[s:]
+    detK = float(np.linalg.det(K))
+    u = np.linalg.solve(K, -KP @ yd - KI @ z1 - S)
+    if cancel:
+        u = u + grad_V[s:]
+    return u, detK, yd
+
+
+try:  # pragma: no cover - exercised when numba is installed
+    import numba
+
+    @numba.njit(cache=True)
+    def _lu_solve(A, B):
+        """Solve A X = B by Gaussian elimination with partial pivoting; returns (X, det A).
+
+        For the tiny systems of the torque law, where LAPACK's call overhead dominates.
+        """
+        n = A.shape[0]
+        k = B.shape[1]
+        a = A.copy()
+        x = B.copy()
+        det = 1.0
+        for c in range(n):
+            p = c
+            big = abs(a[c, c])
+            for r in range(c + 1, n):
+                if abs(a[r, c]) > big:
+                    big = abs(a[r, c])
+                    p = r
+            if p != c:
+                det = -det
+                for j in range(n):
+                    a[c, j], a[p, j] = a[p, j], a[c, j]
+                for j in range(k):
+                    x[c, j], x[p, j] = x[p, j], x[c, j]
+            piv = a[c, c]
+            det *= piv
+            if piv == 0.0:
+                return x * np.nan, 0.0
+            for r in range(c + 1, n):
+                f = a[r, c] / piv
+                if f != 0.0:
+                    for j in range(c, n):
+                        a[r, j] -= f * a[c, j]
+                    for j in range(k):
+                        x[r, j] -= f * x[c, j]
+        for c in range(n - 1, -1, -1):
+            for j in range(k):
+                acc = x[c, j]
+                for r in range(c + 1, n):
+                    acc -= a[c, r] * x[r, j]
+                x[c, j] = acc / a[c, c]
+        return x, det
+
+    @numba.njit(cache=True)
+    def _torque_exact_nb(M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD,
+                         cancel):
+        n = M_upper.shape[0]
+        m = n - s
+        M = np.empty((n, n))
+        C = np.empty((n, n))
+        grad_V = np.empty(n)
+        for i in range(n):
+            pi = idx[i]
+            grad_V[i] = g_pin[pi] + spring_grad[i]
+            for j in range(n):
+                pj = idx[j]
+                M[i, j] = M_upper[pi, pj] if pi <= pj else M_upper[pj, pi]
+                C[i, j] = Cp[pi, pj]
+        R = np.zeros((n, m + 1))
+        for i in range(m):
+            R[s + i, i] = 1.0
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc -= C[i, j] * v[j]
+            if cancel:
+                if i < s:
+                    acc -= grad_V[i]
+            else:
+                acc -= grad_V[i]
+            R[i, m] = acc
+        Y, _ = _lu_solve(M, R)
+        m_aa = np.ascontiguousarray(M[s:, s:])
+        B = np.empty((m, 2 * s))
+        for i in range(m):
+            for j in range(s):
+                B[i, j] = M[s + i, j]
+                B[i, s + j] = C[s + i, j] + C[j, s + i]
+        W, _ = _lu_solve(m_aa, B)
+        X = np.ascontiguousarray(W[:, :s])
+        Mdot_aa = np.empty((m, m))
+        for i in range(m):
+            for j in range(m):
+                Mdot_aa[i, j] = C[s + i, s + j] + C[s + j, s + i]
+        Z, _ = _lu_solve(m_aa, Mdot_aa @ X)
+        Xdot = np.ascontiguousarray(W[:, s:]) - Z
+        GY = (ka - ku) * (X @ np.ascontiguousarray(Y[:s])) + ka * np.ascontiguousarray(Y[s:])
+        K = ke * np.eye(m) + KD @ np.ascontiguousarray(GY[:, :m])
+        vu = np.ascontiguousarray(v[:s])
+        S = KD @ (np.ascontiguousarray(GY[:, m]) + (ka - ku) * (Xdot @ vu))
+        yd = (ka - ku) * (X @ vu) + ka * np.ascontiguousarray(v[s:])
+        rhs = (-(KP @ yd) - KI @ z1 - S).reshape((m, 1))
+        sol, detK = _lu_solve(K, rhs)
+        u = sol[:, 0].copy()
+        if cancel:
+            for i in range(m):
+                u[i] += grad_V[s + i]
+        return u, detK, yd
+
+    @numba.njit(cache=True)
+    def _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z1, params, gains):
+        s = int(params[0])
+        cancel = params[1] != 0.0
+        return _torque_exact_nb(M_upper, Cp, g_pin, spring_grad, idx, v, z1, s,
+                                params[2], params[3], params[4], gains[0], gains[1], gains[2],
+                                cancel)
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover - the plain NumPy path
+    HAVE_NUMBA = False
+
+
+def pack(s: int, cancel: bool, ke: float, ka: float, ku: float, KP: np.ndarray,
+         KI: np.ndarray, KD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(params, gains) arrays for :func:`torque_exact` (few arguments: fast dispatch)."""
+    params = np.array([s, 1.0 if cancel else 0.0, ke, ka, ku], dtype=float)
+    gains = np.ascontiguousarray(np.stack([KP, KI, KD]).astype(float))
+    return params, gains
+
+
+def torque_exact(
+    M_upper: np.ndarray,
+    C: np.ndarray,
+    g_pin: np.ndarray,
+    spring_grad: np.ndarray,
+    idx: np.ndarray,
+    v: np.ndarray,
+    z1: np.ndarray,
+    params: np.ndarray,
+    gains: np.ndarray,
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """(tau, det K, y_d): compiled when Numba is available, else :func:`torque_exact_numpy`.
+
+    ``params = [s, cancel, ke, ka, ku]`` and ``gains = [KP, KI, KD]`` come from :func:`pack`.
+    """
+    if HAVE_NUMBA:
+        return _torque_exact_packed(M_upper, C, g_pin, spring_grad, idx, v, z1, params, gains)
+    return torque_exact_numpy(
+        M_upper, C, g_pin, spring_grad, idx, v, z1, int(params[0]), params[2], params[3],
+        params[4], gains[0], gains[1], gains[2], bool(params[1]),
+    )
