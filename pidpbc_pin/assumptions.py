@@ -84,8 +84,8 @@ TOL_RANK = 1e-8
 #: The assumptions whose conjunction is ``AssumptionReport.in_class`` (Props 1-3 of the paper).
 IN_CLASS = ("A1", "A2", "A3", "A4", "A6")
 
-#: Memory budget [bytes] of the per-sample arrays held at once (dominated by two slices
-#: of dM/dq, 2 n^2 m numbers a sample); samples are processed in chunks within it.
+#: Memory budget [bytes] of the per-sample arrays held at once (about 4 n^2 + m s (s + m)
+#: numbers a sample); samples are processed in chunks within it.
 CHUNK_BYTES = 32 * 2**20
 
 _DESCRIPTIONS = {
@@ -486,12 +486,19 @@ def _evaluate(
     """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n) and reduce them."""
     B, n = Q.shape
     s, m = robot.s, robot.m
+    L2 = ell[:, None] * ell[None, :]
+    W = L2 * L2  # weights of the squared entries of dM/dq_k in |Lambda dM/dq_k Lambda|_F^2
+    Waa = W[s:, s:]
     M = np.empty((B, n, n))
-    # Only two slices of dM/dq enter the checks: D_ka[b, i, j, k] = dM_ij/dq_{s+k} (the
-    # actuated directions, A2) and D_ra[b, i, j, k] = dM_{s+i, j}/dq_k (the actuated rows,
-    # A3 and A6). Keeping them instead of the (n, n, n) tensor bounds the memory by O(n^2 m).
-    D_ka = np.empty((B, n, n, m))
-    D_ra = np.empty((B, m, n, n))
+    # Of dM/dq only these enter the checks, reduced sample by sample so that the (n, n, n)
+    # tensor is never stored: the squared scaled norms of dM/dq_k over the actuated k (A2)
+    # and of dm_aa/dq_k over every k (A3), and for A6 (s > 1) the slices dm_au/dq_u and
+    # dm_aa/dq_u, m s (s + m) numbers.
+    sq_M = np.empty((B, m))
+    sq_maa = np.empty((B, n))
+    if s > 1:
+        D_au = np.empty((B, m, s, s))  # D_au[b, i, j, k] = dM_{s+i, j}/dq_k, j, k < s
+        D_aau = np.empty((B, m, m, s))  # D_aau[b, i, p, k] = dM_{s+i, s+p}/dq_k, k < s
     H = np.empty((B, n, n))
     Hu0 = np.empty((B, s, s))
     Ha0 = np.empty((B, n, n))
@@ -503,20 +510,29 @@ def _evaluate(
         q0a[:s] = 0.0
         M[b] = robot.mass_matrix(q)
         D = robot.mass_matrix_derivatives(q)
-        D_ka[b] = D[:, :, s:]
-        D_ra[b] = D[s:]
+        # einsum with three operands runs in one pass without temporaries and without BLAS.
+        Dk = D[:, :, s:]
+        sq_M[b] = np.einsum("ij,ijk,ijk->k", W, Dk, Dk)
+        Dr = D[s:, s:, :]
+        sq_maa[b] = np.einsum("ij,ijk,ijk->k", Waa, Dr, Dr)
+        if s > 1:
+            D_au[b] = D[s:, :s, :s]
+            D_aau[b] = D[s:, s:, :s]
         # Free the (n, n, n) tensor before the next sample allocates one: reusing the block
         # avoids fresh page faults, which cost as much as the derivatives for n ~ 100.
-        del D
+        del D, Dk, Dr
         H[b] = robot.potential_hessian(q)
         Hu0[b] = robot.potential_hessian(qu0)[:s, :s]
         Ha0[b] = robot.potential_hessian(q0a)
         gu0[b] = robot.potential_gradient(qu0)
+    # NaN and inf in the derivatives propagate to the squared norms.
     finite = (
-        np.isfinite(M).all(axis=(1, 2)) & np.isfinite(D_ka).all(axis=(1, 2, 3))
-        & np.isfinite(D_ra).all(axis=(1, 2, 3)) & np.isfinite(H).all(axis=(1, 2))
+        np.isfinite(M).all(axis=(1, 2)) & np.isfinite(sq_M).all(axis=1)
+        & np.isfinite(sq_maa).all(axis=1) & np.isfinite(H).all(axis=(1, 2))
         & np.isfinite(Ha0).all(axis=(1, 2)) & np.isfinite(gu0).all(axis=1)
     )
+    if s > 1:
+        finite &= np.isfinite(D_au).all(axis=(1, 2, 3)) & np.isfinite(D_aau).all(axis=(1, 2, 3))
     if not np.all(finite):
         bad = int(np.flatnonzero(~finite)[0])
         raise URDFError(
@@ -526,24 +542,20 @@ def _evaluate(
             robot.source,
         )
 
-    L2 = ell[:, None] * ell[None, :]
-    la = ell[s:]
     Ms = M * L2
-    D_ka = D_ka * (L2[:, :, None] * la)  # dM~/dq~_k, k actuated
-    D_ra = D_ra * (la[:, None, None] * ell[None, :, None] * ell[None, None, :])
     Hs = H * L2
     Hu0s = Hu0 * L2[:s, :s]
     Ha0s = Ha0 * L2
     gs = gu0 * ell
 
-    # A2: |dM~/dq~_k|_F / |M~|_F over the actuated k.
+    # A2: |dM~/dq~_k|_F / |M~|_F over the actuated k, |dM~/dq~_k| = l_k |Lambda dM/dq_k Lambda|.
     normM = _fro(Ms, (1, 2))
-    ra = _fro(D_ka, (1, 2)) / normM[:, None]  # (B, m)
+    ra = np.sqrt(sq_M) * ell[s:] / normM[:, None]  # (B, m)
     k2 = s + np.argmax(ra, axis=1)
     r2 = np.max(ra, axis=1)
     # A3: |dm~_aa/dq~_k|_F / |m~_aa|_F over every k.
     normMaa = _fro(Ms[:, s:, s:], (1, 2))
-    rk = _fro(D_ra[:, :, s:, :], (1, 2)) / normMaa[:, None]  # (B, n)
+    rk = np.sqrt(sq_maa) * ell / normMaa[:, None]  # (B, n)
     k3 = np.argmax(rk, axis=1)
     r3 = np.max(rk, axis=1)
     # A4 (cross Hessian) and A8 (Hessian of V_a) relative to |H~|_F + E0.
@@ -555,17 +567,20 @@ def _evaluate(
 
     maa = Ms[:, s:, s:]
     mau = Ms[:, s:, :s]
-    try:
-        Gam = np.linalg.solve(maa, mau)  # (B, m, s)
-    except np.linalg.LinAlgError as exc:
-        raise URDFError(
-            "the actuated block m_aa of the inertia matrix is singular at a sampled "
-            "configuration: the bodies moved by the actuated joints carry no inertia",
-            robot.source,
-        ) from exc
     # A6: J[b, i, j, k] = d Gam~_ij / d q~_uk = m_aa^-1 (dm_au/dq_k - dm_aa/dq_k Gam).
     if s > 1:
-        T = D_ra[:, :, :s, :s] - np.einsum("bipk,bpj->bijk", D_ra[:, :, s:, :s], Gam)
+        la, lu = ell[s:], ell[:s]
+        D_au = D_au * (la[:, None, None] * lu[None, :, None] * lu[None, None, :])
+        D_aau = D_aau * (la[:, None, None] * la[None, :, None] * lu[None, None, :])
+        try:
+            Gam = np.linalg.solve(maa, mau)  # (B, m, s)
+        except np.linalg.LinAlgError as exc:
+            raise URDFError(
+                "the actuated block m_aa of the inertia matrix is singular at a sampled "
+                "configuration: the bodies moved by the actuated joints carry no inertia",
+                robot.source,
+            ) from exc
+        T = D_au - np.einsum("bipk,bpj->bijk", D_aau, Gam)
         J = np.linalg.solve(maa, T.reshape(B, m, s * s)).reshape(B, m, s, s)
         asym = _fro(J - np.swapaxes(J, 2, 3), (2, 3))  # (B, m)
         den = _fro(J, (2, 3)) + np.linalg.norm(Gam, axis=2)
@@ -691,7 +706,7 @@ def check_assumptions(
     L = length_scale(robot)
     e0 = energy_scale(robot, L)
     ell = _coordinate_scales(robot, L)
-    chunk = max(1, CHUNK_BYTES // (8 * (2 * n * n * m + 4 * n * n)))
+    chunk = max(1, CHUNK_BYTES // (8 * (m * s * (s + m) + 4 * n * n + 2 * n)))
     met = _concat([_evaluate(robot, Q[i : i + chunk], ell, e0) for i in range(0, samples, chunk)])
 
     names = robot.coordinate_names
