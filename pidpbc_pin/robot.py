@@ -211,6 +211,15 @@ def _parse_urdf(xml: str, source: str) -> _UrdfInfo:
     return _UrdfInfo(root.get("name", "robot"), types, parents, children, tuple(trans))
 
 
+def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
+    x, w = np.polynomial.legendre.leggauss(k)
+    return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist()))
+
+
+_GL12 = _gauss_legendre_01(12)
+_GL24 = _gauss_legendre_01(24)
+
+
 class Robot:
     """An underactuated robot in the coordinates of Romero et al. 2018.
 
@@ -719,7 +728,9 @@ class Robot:
         H_a = 0.5 * float((w + va) @ m_aa @ (w + va))
         return H_u, H_a
 
-    def coupling_potential(self, q_u: Any, *, epsabs: float = 1e-13, epsrel: float = 1e-12) -> np.ndarray:
+    def coupling_potential(
+        self, q_u: Any, *, epsabs: float = 1e-13, epsrel: float = 1e-12
+    ) -> np.ndarray:
         """V_N(q_u) in R^m with grad V_N = (m_aa^-1 m_au)^T and V_N(0) = 0 (eq. dotvn).
 
         Computed as the line integral along the segment from 0 to q_u,
@@ -728,12 +739,12 @@ class Robot:
 
             V_N(q_u) = \\int_0^1 m_{aa}^{-1} m_{au}(t\\, q_u)\\, q_u \\, dt,
 
-        by adaptive Gauss-Kronrod quadrature (``scipy.integrate.quad_vec``), exact to
-        quadrature precision. It is a potential (path independent) only when A6 holds; the
-        actuated coordinates are set to 0 (A2 makes M independent of them).
+        by Gauss-Legendre quadrature with 12 and 24 nodes; when the two differ by more than
+        ``epsabs + epsrel |V_N|``, by adaptive Gauss-Kronrod quadrature
+        (``scipy.integrate.quad_vec``) to the same tolerance. It is a potential (path
+        independent) only when A6 holds; the actuated coordinates are set to 0 (A2 makes M
+        independent of them).
         """
-        from scipy.integrate import quad_vec
-
         q_u = self._check_vector(np.atleast_1d(q_u), "q_u", self.s)
         if not np.any(q_u):
             return np.zeros(self.m)
@@ -743,6 +754,12 @@ class Robot:
         def integrand(t: float) -> np.ndarray:
             M = self._mass_matrix(self._configuration(np.concatenate([t * q_u, za])))
             return np.linalg.solve(M[s:, s:], M[s:, :s] @ q_u)
+
+        coarse = sum(w * integrand(t) for t, w in _GL12)
+        fine = sum(w * integrand(t) for t, w in _GL24)
+        if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
+            return np.asarray(fine, dtype=float)
+        from scipy.integrate import quad_vec
 
         val, _err = quad_vec(integrand, 0.0, 1.0, epsabs=epsabs, epsrel=epsrel)
         return np.asarray(val, dtype=float)
