@@ -1,0 +1,43 @@
+"""Figures and 3-D playback of closed-loop trajectories.
+
+``pidpbc_pin.viz.plots`` draws the paper's time histories with matplotlib;
+``pidpbc_pin.viz.meshcat`` plays a trajectory in a MeshCat viewer or writes it to a
+self-contained HTML animation. Both import their heavy dependencies only when a function is
+called, so ``import pidpbc_pin.viz`` is cheap.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "plot_input": "plots",
+    "plot_lyapunov": "plots",
+    "plot_positions": "plots",
+    "plot_sweep": "plots",
+    "plot_trajectory": "plots",
+    "plot_velocities": "plots",
+    "save_figure": "plots",
+    "CameraView": "meshcat",
+    "fit_camera": "meshcat",
+    "external_urls": "meshcat",
+    "play": "meshcat",
+    "save_html": "meshcat",
+    "static_html": "meshcat",
+}
+
+__all__ = sorted(_LAZY)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        value = getattr(module, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pidpbc_pin.viz' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return __all__

@@ -1,0 +1,680 @@
+"""Matplotlib figures of a closed-loop trajectory, in the style of Romero et al. 2018.
+
+The paper shows, for each gain sweep of its Sec. 6 example, the positions ``q(t)`` (Figs. 3,
+6, 9), the velocities ``qdot(t)`` (Figs. 4, 7, 10) and the input ``u(t)`` together with the
+nonlinear gain ``K(q_u)`` of eq. (bark0) (Figs. 5, 8, 11). The functions here draw the same
+quantities for any robot, one axes per coordinate, unactuated coordinates ``q_u`` first:
+
+- :func:`plot_positions`, :func:`plot_velocities`, :func:`plot_input`,
+  :func:`plot_lyapunov` (``H_d`` and ``U`` of eq. (uequhd), which must not increase),
+- :func:`plot_trajectory` (all of them in one figure),
+- :func:`plot_sweep` (several trajectories overlaid, e.g. a sweep of ``k_a``),
+- :func:`save_figure` (one call to write PNG, PDF or SVG).
+
+Each returns a :class:`matplotlib.figure.Figure` built without ``pyplot``: nothing is
+registered in pyplot's global figure list, no GUI backend is needed (rendering uses Agg), and
+``plt.show()`` is never called. In a Jupyter notebook the figure shows once when it is the
+value of a cell.
+
+A trajectory is any object with the fields of :class:`pidpbc_pin.simulate.Trajectory`:
+``t (N,)``, ``q, v (N, n)``, ``u, tau (N, m)``, ``K (N, m, m)``, ``det_K (N,)``, ``H_d, U
+(N,)``, ``q_star (N, n)`` and ``coordinate_names``; the joint kinds (revolute or prismatic,
+which fix the units) come from ``traj.controller.robot`` when it is there.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "plot_input",
+    "plot_lyapunov",
+    "plot_positions",
+    "plot_sweep",
+    "plot_trajectory",
+    "plot_velocities",
+    "save_figure",
+]
+
+_ANGULAR = {"revolute", "continuous"}
+_DEG = 180.0 / math.pi
+_QUANTITIES = ("positions", "velocities", "input", "lyapunov")
+
+
+def _figure(width: float, height: float) -> Any:
+    """A pyplot-free Figure [inches] with constrained layout, shown by notebooks."""
+    from matplotlib.figure import Figure
+
+    _register_notebook_display()
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+def _register_notebook_display() -> None:
+    """Inside an IPython kernel, make sure a bare ``Figure`` renders as an image.
+
+    IPython registers its figure formatter only once pyplot has been imported; figures made
+    without pyplot would otherwise show as ``<Figure size ...>``. A formatter the user chose
+    (svg, retina...) is left alone.
+    """
+    ipython = sys.modules.get("IPython")
+    if ipython is None:
+        return
+    shell = ipython.get_ipython()
+    if shell is None or not hasattr(shell, "kernel"):
+        return
+    from matplotlib.figure import Figure
+
+    formatters = shell.display_formatter.formatters
+    for mime in ("image/png", "image/svg+xml", "image/jpeg", "application/pdf"):
+        fmt = formatters.get(mime)
+        if fmt is not None and Figure in fmt.type_printers:
+            return
+    from IPython.core.pylabtools import select_figure_formats
+
+    select_figure_formats(shell, {"png"})
+
+
+# --------------------------------------------------------------------------- data access
+@dataclass(frozen=True)
+class _Layout:
+    """Names, kinds and partition of the coordinates of a trajectory."""
+
+    names: tuple[str, ...]
+    kinds: tuple[str | None, ...]
+    s: int
+    m: int
+
+    @property
+    def n(self) -> int:
+        return self.s + self.m
+
+    def symbol(self, i: int, base: str = "q") -> str:
+        """TeX symbol of coordinate i: q_u, q_{u,2}, q_a... (``base`` may be ``\\dot q``)."""
+        if i < self.s:
+            group, k, count = "u", i, self.s
+        else:
+            group, k, count = "a", i - self.s, self.m
+        sub = group if count == 1 else f"{group},{k + 1}"
+        return f"${base}_{{{sub}}}$"
+
+    def angular(self, i: int) -> bool:
+        return self.kinds[i] in _ANGULAR
+
+
+def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
+    value = getattr(traj, field, None)
+    if value is None:
+        return None
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != ndim:
+        raise ValueError(f"trajectory field {field!r} has {arr.ndim} dimensions; expected {ndim}")
+    return arr
+
+
+def _layout(traj: Any, robot: Any = None) -> _Layout:
+    q = _array(traj, "q", 2)
+    t = _array(traj, "t", 1)
+    if q is None or t is None:
+        raise ValueError("a trajectory needs fields t (N,) and q (N, n)")
+    if q.shape[0] != t.shape[0]:
+        raise ValueError(f"q has {q.shape[0]} rows; expected {t.shape[0]} (one per time in t)")
+    n = q.shape[1]
+    if robot is None:
+        robot = getattr(getattr(traj, "controller", None), "robot", None)
+    names = tuple(getattr(traj, "coordinate_names", None) or ())
+    if not names and robot is not None:
+        names = tuple(robot.coordinate_names)
+    if len(names) != n:
+        names = tuple(f"q{i}" for i in range(n))
+    kinds: tuple[str | None, ...] = (None,) * n
+    if robot is not None and len(getattr(robot, "joint_kinds", ())) == n:
+        kinds = tuple(robot.joint_kinds)
+    u = _array(traj, "u", 2)
+    if u is None:
+        u = _array(traj, "tau", 2)
+    if robot is not None:
+        m = int(robot.m)
+    elif u is not None:
+        m = u.shape[1]
+    else:
+        raise ValueError("cannot tell the actuated coordinates: the trajectory has no u or tau")
+    if not 0 < m < n:
+        raise ValueError(f"{m} actuated of {n} coordinates: expected 0 < m < n")
+    return _Layout(names, kinds, n - m, m)
+
+
+def _position_unit(layout: _Layout, i: int, angles: str) -> tuple[str, float]:
+    if layout.kinds[i] is None:
+        return "", 1.0
+    if layout.angular(i):
+        return ("[deg]", _DEG) if angles == "deg" else ("[rad]", 1.0)
+    return "[m]", 1.0
+
+
+def _velocity_unit(layout: _Layout, i: int, angles: str) -> tuple[str, float]:
+    if layout.kinds[i] is None:
+        return "", 1.0
+    if layout.angular(i):
+        return ("[deg/s]", _DEG) if angles == "deg" else ("[rad/s]", 1.0)
+    return "[m/s]", 1.0
+
+
+def _force_unit(layout: _Layout, i: int) -> str:
+    if layout.kinds[i] is None:
+        return ""
+    return "[N m]" if layout.angular(i) else "[N]"
+
+
+def _check_angles(angles: str) -> None:
+    if angles not in ("rad", "deg"):
+        raise ValueError(f"angles must be 'rad' or 'deg', got {angles!r}")
+
+
+@dataclass(frozen=True)
+class _Item:
+    traj: Any
+    label: str | None
+    color: str | None
+
+
+def _items(
+    trajs: Sequence[Any], labels: Sequence[str] | None, robot: Any = None
+) -> tuple[list[_Item], _Layout]:
+    trajs = list(trajs)
+    if not trajs:
+        raise ValueError("no trajectory to plot")
+    if labels is not None and len(labels) != len(trajs):
+        raise ValueError(f"{len(labels)} labels for {len(trajs)} trajectories")
+    layout = _layout(trajs[0], robot)
+    for k, tr in enumerate(trajs[1:], start=1):
+        other = _layout(tr, robot)
+        if (other.s, other.m) != (layout.s, layout.m):
+            raise ValueError(
+                f"trajectory {k} has (s, m) = ({other.s}, {other.m}); expected "
+                f"({layout.s}, {layout.m}) like trajectory 0"
+            )
+    if len(trajs) == 1:
+        return [_Item(trajs[0], labels[0] if labels else None, None)], layout
+    from matplotlib import colormaps
+
+    cmap = colormaps["viridis" if len(trajs) > 10 else "tab10"]
+    colors = [
+        cmap(k / max(len(trajs) - 1, 1)) if len(trajs) > 10 else cmap(k) for k in range(len(trajs))
+    ]
+    count = len(trajs)
+    names = [str(lb) for lb in labels] if labels is not None else [f"#{k}" for k in range(count)]
+    for k, tr in enumerate(trajs):
+        status = getattr(tr, "status", "success")
+        if isinstance(status, str) and status != "success":
+            names[k] += f" ({status})"
+    return [_Item(tr, lb, c) for tr, lb, c in zip(trajs, names, colors)], layout
+
+
+def _switch_indices(traj: Any) -> np.ndarray:
+    """Indices k such that the set point changes between samples k and k+1."""
+    q_star = _array(traj, "q_star", 2)
+    if q_star is None or q_star.shape[0] < 2:
+        return np.zeros(0, dtype=int)
+    return np.flatnonzero(np.any(np.diff(q_star, axis=0) != 0.0, axis=1))
+
+
+def _draw_setpoints(ax: Any, items: list[_Item], i: int, scale: float) -> None:
+    """Dashed step lines of q*_i(t); one black line when every trajectory shares it."""
+    stars = [(it, _array(it.traj, "q_star", 2)) for it in items]
+    stars = [(it, qs) for it, qs in stars if qs is not None]
+    if not stars:
+        return
+    first = stars[0][1]
+    shared = all(
+        qs.shape == first.shape
+        and np.array_equal(qs, first)
+        and np.array_equal(np.asarray(it.traj.t), np.asarray(stars[0][0].traj.t))
+        for it, qs in stars
+    )
+    for it, qs in stars[:1] if shared else stars:
+        ax.plot(
+            np.asarray(it.traj.t, dtype=float),
+            qs[:, i] * scale,
+            linestyle="--",
+            linewidth=1.0,
+            color="k" if shared else it.color,
+            drawstyle="steps-post",
+            label="set point" if shared else f"set point {it.label}",
+            gid=f"q_star[{i}]",
+        )
+
+
+def _finish(
+    axes: Sequence[Any], items: list[_Item], title: str | None, fig: Any, legend: bool = True
+) -> None:
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.margins(x=0)
+    axes[-1].set_xlabel("t [s]")
+    if legend and len(items) > 1:
+        _sweep_legend(fig, axes[0], len(items))
+    if title:
+        fig.suptitle(title)
+
+
+def _sweep_legend(fig: Any, ax: Any, count: int) -> None:
+    """One legend entry per trajectory, above the figure, from the lines of ``ax``."""
+    handles = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
+    fig.legend(
+        handles=handles[:count],
+        labels=[h.get_label() for h in handles[:count]],
+        loc="outside upper center",
+        ncols=min(count, 6),
+        fontsize="small",
+    )
+
+
+# --------------------------------------------------------------------------- drawers
+def _draw_positions(fig: Any, items: list[_Item], layout: _Layout, angles: str) -> list[Any]:
+    axes = fig.subplots(layout.n, 1, sharex=True, squeeze=False)[:, 0]
+    for i, ax in enumerate(axes):
+        unit, scale = _position_unit(layout, i, angles)
+        for it in items:
+            ax.plot(
+                np.asarray(it.traj.t, dtype=float),
+                np.asarray(it.traj.q, dtype=float)[:, i] * scale,
+                color=it.color,
+                label=it.label or layout.symbol(i),
+                gid=f"q[{i}]",
+            )
+        _draw_setpoints(ax, items, i, scale)
+        ax.set_ylabel(f"{layout.symbol(i)} {layout.names[i]} {unit}".rstrip())
+    axes[0].set_title("positions")
+    return list(axes)
+
+
+def _draw_velocities(fig: Any, items: list[_Item], layout: _Layout, angles: str) -> list[Any]:
+    axes = fig.subplots(layout.n, 1, sharex=True, squeeze=False)[:, 0]
+    for i, ax in enumerate(axes):
+        unit, scale = _velocity_unit(layout, i, angles)
+        for it in items:
+            ax.plot(
+                np.asarray(it.traj.t, dtype=float),
+                np.asarray(it.traj.v, dtype=float)[:, i] * scale,
+                color=it.color,
+                label=it.label or layout.symbol(i, r"\dot q"),
+                gid=f"v[{i}]",
+            )
+        symbol = layout.symbol(i, r"\dot q")
+        ax.set_ylabel(f"{symbol} {layout.names[i]} {unit}".rstrip())
+    axes[0].set_title("velocities")
+    return list(axes)
+
+
+def _gain_series(traj: Any, m: int) -> tuple[np.ndarray, str]:
+    """K(q_u(t)) for m = 1, det K(q_u(t)) for m > 1, with its axis label."""
+    K = getattr(traj, "K", None)
+    if m == 1 and K is not None:
+        K = np.asarray(K, dtype=float)
+        return K.reshape(K.shape[0], -1)[:, 0], "$K(q_u)$"
+    det = getattr(traj, "det_K", None)
+    if det is None:
+        if K is None:
+            raise ValueError("the trajectory has neither K nor det_K")
+        det = np.linalg.det(np.asarray(K, dtype=float))
+    return np.asarray(det, dtype=float).reshape(-1), r"$\det K(q_u)$"
+
+
+def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -> list[Any]:
+    axes = fig.subplots(layout.m + 1, 1, sharex=True, squeeze=False)[:, 0]
+    for j in range(layout.m):
+        ax = axes[j]
+        i = layout.s + j
+        sub = "" if layout.m == 1 else f"_{{{j + 1}}}"
+        for it in items:
+            t = np.asarray(it.traj.t, dtype=float)
+            u = _array(it.traj, "u", 2)
+            if u is None:
+                raise ValueError("the trajectory has no input u")
+            ax.plot(t, u[:, j], color=it.color, label=it.label or f"$u{sub}$", gid=f"u[{j}]")
+            tau = _array(it.traj, "tau", 2)
+            if show_tau and tau is not None:
+                ax.plot(
+                    t,
+                    tau[:, j],
+                    linestyle=":",
+                    color=it.color,
+                    label=rf"$\tau{sub}$" + (f" {it.label}" if it.label else ""),
+                    gid=f"tau[{j}]",
+                )
+        ax.set_ylabel(f"$u{sub}$ {layout.names[i]} {_force_unit(layout, i)}".rstrip())
+        if show_tau:
+            ax.legend(fontsize="small")
+    ax = axes[-1]
+    ylabel = "$K(q_u)$"
+    for it in items:
+        series, ylabel = _gain_series(it.traj, layout.m)
+        ax.plot(
+            np.asarray(it.traj.t, dtype=float),
+            series,
+            color=it.color,
+            label=it.label or ylabel,
+            gid="K",
+        )
+    ax.set_ylabel(ylabel)
+    axes[0].set_title("input and nonlinear gain")
+    return list(axes)
+
+
+@dataclass(frozen=True)
+class _Rise:
+    """Where a signal that must not increase does, beyond a tolerance."""
+
+    indices: np.ndarray  # k such that x[k+1] - x[k] > tolerance (within a set-point segment)
+    max_rise: float
+    t_max: float | None
+    tolerance: float
+
+
+def _rises(t: np.ndarray, x: np.ndarray, switches: np.ndarray, rtol: float, atol: float) -> _Rise:
+    """Steps x[k] -> x[k+1] that increase by more than ``atol + rtol * max|x|``.
+
+    Steps across a set-point switch are skipped: H_d and U are functions of q* and jump there.
+    """
+    finite = np.isfinite(x)
+    scale = float(np.max(np.abs(x[finite]))) if np.any(finite) else 0.0
+    tol = atol + rtol * scale
+    dx = np.diff(x)
+    valid = np.isfinite(dx)
+    valid[switches[switches < dx.size]] = False
+    rising = np.flatnonzero(valid & (dx > tol))
+    if rising.size == 0:
+        rise = float(np.max(dx[valid])) if np.any(valid) else 0.0
+        return _Rise(rising, max(rise, 0.0), None, tol)
+    k = rising[np.argmax(dx[rising])]
+    return _Rise(rising, float(dx[k]), float(t[k + 1]), tol)
+
+
+def _draw_lyapunov(
+    fig: Any, items: list[_Item], rtol: float, atol: float, annotate: bool = True
+) -> list[Any]:
+    ax = fig.subplots(1, 1)
+    notes = []
+    for it in items:
+        t = np.asarray(it.traj.t, dtype=float)
+        switches = _switch_indices(it.traj)
+        for field, style, symbol in (("H_d", "-", "$H_d$"), ("U", "--", "$U$")):
+            x = _array(it.traj, field, 1)
+            if x is None:
+                continue
+            label = symbol if it.label is None else f"{symbol} {it.label}"
+            (line,) = ax.plot(t, x, linestyle=style, color=it.color, label=label, gid=field)
+            rise = _rises(t, x, switches, rtol, atol)
+            who = symbol if it.label is None else f"{symbol} ({it.label})"
+            if rise.indices.size:
+                ax.plot(
+                    t[rise.indices + 1],
+                    x[rise.indices + 1],
+                    linestyle="none",
+                    marker="x",
+                    color="red",
+                    label=f"{symbol} increases",
+                    gid=f"{field}:increase",
+                )
+                notes.append(
+                    f"{who} INCREASES at {rise.indices.size} steps: max rise {rise.max_rise:.3g} "
+                    f"at t = {rise.t_max:.3g} s (tolerance {rise.tolerance:.2g})"
+                )
+            else:
+                notes.append(
+                    f"{who} non-increasing (largest rise {rise.max_rise:.2g} <= tolerance "
+                    f"{rise.tolerance:.2g})"
+                )
+        for k in switches:
+            ax.axvline(t[k + 1], color="0.5", linestyle=":", linewidth=1.0, gid="switch")
+    if annotate and notes:
+        bad = any("INCREASES" in n for n in notes)
+        ax.text(
+            0.99,
+            0.97,
+            "\n".join(notes),
+            transform=ax.transAxes,
+            ha="right",
+            va="top",
+            fontsize="small",
+            color="red" if bad else "green",
+            bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"},
+            gid="lyapunov-check",
+        )
+    ax.set_ylabel("$H_d$, $U$ [J]")
+    ax.set_title(r"Lyapunov function: $\dot H_d = -\|y_d\|^2_{K_P} \leq 0$")
+    if len(items) == 1:
+        ax.legend(loc="center right", fontsize="small")
+    return [ax]
+
+
+# --------------------------------------------------------------------------- public API
+def plot_positions(
+    traj: Any, *, angles: str = "rad", title: str | None = None, robot: Any = None
+) -> Any:
+    """Positions q(t), one axes per coordinate, set points q*(t) dashed (Figs. 3, 6, 9).
+
+    Args:
+        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
+        title: figure title.
+        robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
+            from a file); revolute coordinates are then in [rad], prismatic in [m].
+
+    Returns:
+        The :class:`matplotlib.figure.Figure`; axes ``i`` holds coordinate ``i`` of
+        ``traj.coordinate_names`` (``q_u`` first): a solid line of q_i [rad] or [m] and a
+        dashed one of q*_i, against t [s].
+    """
+    _check_angles(angles)
+    items, layout = _items([traj], None, robot)
+    fig = _figure(7.0, 1.0 + 1.8 * layout.n)
+    axes = _draw_positions(fig, items, layout, angles)
+    _finish(axes, items, title, fig)
+    return fig
+
+
+def plot_velocities(
+    traj: Any, *, angles: str = "rad", title: str | None = None, robot: Any = None
+) -> Any:
+    """Velocities qdot(t) [rad/s] or [m/s], one axes per coordinate (Figs. 4, 7, 10).
+
+    Args:
+        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
+        title: figure title.
+        robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
+            from a file); revolute coordinates are then in [rad], prismatic in [m].
+    """
+    _check_angles(angles)
+    items, layout = _items([traj], None, robot)
+    fig = _figure(7.0, 1.0 + 1.8 * layout.n)
+    axes = _draw_velocities(fig, items, layout, angles)
+    _finish(axes, items, title, fig)
+    return fig
+
+
+def plot_input(
+    traj: Any, *, show_tau: bool = False, title: str | None = None, robot: Any = None
+) -> Any:
+    """Input u(t) and the nonlinear gain K(q_u(t)) of eq. (bark0) (Figs. 5, 8, 11).
+
+    One axes per actuated coordinate with u_j [N] (prismatic) or [N m] (revolute), then one
+    with K(q_u) when m = 1, or det K(q_u) when m > 1 (the well-posedness condition A5 asks
+    that it never vanishes).
+
+    Args:
+        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        show_tau: also draw the applied generalised force tau (dotted), which differs from u
+            by the cancelled potential term of eq. (utau).
+        title: figure title.
+        robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
+            from a file); revolute coordinates are then in [rad], prismatic in [m].
+    """
+    items, layout = _items([traj], None, robot)
+    fig = _figure(7.0, 1.0 + 1.8 * (layout.m + 1))
+    axes = _draw_input(fig, items, layout, show_tau)
+    _finish(axes, items, title, fig)
+    return fig
+
+
+def plot_lyapunov(
+    traj: Any,
+    *,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    title: str | None = None,
+    robot: Any = None,
+) -> Any:
+    """H_d(t) and U(t) [J], which the theory says never increase (eq. dotu, uequhd).
+
+    Steps where either increases by more than ``atol + rtol * max|H|`` are marked with red
+    crosses and reported in a red annotation; otherwise a green one states the largest rise
+    found. Set-point switches (where q* and so H_d change) are drawn as dotted vertical lines
+    and steps across them are not checked.
+
+    Args:
+        traj: a :class:`~pidpbc_pin.simulate.Trajectory` with fields ``H_d`` and ``U``.
+        rtol: relative tolerance of the monotonicity check [-].
+        atol: absolute tolerance of the monotonicity check [J].
+        title: figure title.
+        robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
+            from a file); revolute coordinates are then in [rad], prismatic in [m].
+    """
+    items, _ = _items([traj], None, robot)
+    if _array(traj, "H_d", 1) is None and _array(traj, "U", 1) is None:
+        raise ValueError("the trajectory has neither H_d nor U")
+    fig = _figure(7.0, 3.6)
+    axes = _draw_lyapunov(fig, items, rtol, atol)
+    _finish(axes, items, title, fig)
+    return fig
+
+
+def plot_trajectory(
+    traj: Any,
+    *,
+    angles: str = "rad",
+    show_tau: bool = False,
+    lyapunov: bool = True,
+    title: str | None = None,
+    robot: Any = None,
+) -> Any:
+    """Everything in one figure: positions, velocities, input and K, and H_d, U.
+
+    Args:
+        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
+        show_tau: also draw tau beside u.
+        lyapunov: add the column of :func:`plot_lyapunov` (when the trajectory has H_d or U).
+        title: figure title; defaults to the robot name.
+        robot: the Robot, for units, when the trajectory has no ``controller``.
+    """
+    _check_angles(angles)
+    items, layout = _items([traj], None, robot)
+    has_lyap = lyapunov and (
+        _array(traj, "H_d", 1) is not None or _array(traj, "U", 1) is not None
+    )
+    ncol = 4 if has_lyap else 3
+    rows = max(layout.n, layout.m + 1)
+    fig = _figure(4.2 * ncol, 1.0 + 1.7 * rows)
+    subs = fig.subfigures(1, ncol)
+    for sub, axes in (
+        (subs[0], _draw_positions(subs[0], items, layout, angles)),
+        (subs[1], _draw_velocities(subs[1], items, layout, angles)),
+        (subs[2], _draw_input(subs[2], items, layout, show_tau)),
+    ):
+        _finish(axes, items, None, sub)
+    if has_lyap:
+        _finish(_draw_lyapunov(subs[3], items, 1e-6, 1e-9), items, None, subs[3])
+    name = getattr(traj, "robot_name", None)
+    if title or name:
+        fig.suptitle(title or str(name))
+    return fig
+
+
+def plot_sweep(
+    trajs: Sequence[Any],
+    labels: Sequence[str] | None = None,
+    *,
+    quantity: str = "all",
+    angles: str = "rad",
+    title: str | None = None,
+    robot: Any = None,
+) -> Any:
+    """Overlay several trajectories, e.g. a gain sweep as in Figs. 3-11 of the paper.
+
+    Args:
+        trajs: trajectories of the same robot (same s and m).
+        labels: one legend entry per trajectory, e.g. ``["k_a = 10", "k_a = 50"]``.
+        quantity: ``"positions"``, ``"velocities"``, ``"input"``, ``"lyapunov"``, or
+            ``"all"`` for positions, velocities and input side by side in one figure.
+        angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
+        title: figure title.
+        robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
+            from a file); revolute coordinates are then in [rad], prismatic in [m].
+
+    Returns:
+        One Figure; each axes holds one line per trajectory, in the order given, plus the
+        dashed set point (one black line when every trajectory shares it).
+    """
+    _check_angles(angles)
+    if quantity not in (*_QUANTITIES, "all"):
+        raise ValueError(f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}")
+    items, layout = _items(trajs, labels, robot)
+    if quantity == "all":
+        rows = max(layout.n, layout.m + 1)
+        fig = _figure(12.6, 1.4 + 1.7 * rows)
+        subs = fig.subfigures(1, 3)
+        first = _draw_positions(subs[0], items, layout, angles)
+        _finish(first, items, None, subs[0], legend=False)
+        _finish(_draw_velocities(subs[1], items, layout, angles), items, None, subs[1], False)
+        _finish(_draw_input(subs[2], items, layout, False), items, None, subs[2], False)
+        _sweep_legend(fig, first[0], len(items))
+        if title:
+            fig.suptitle(title)
+        return fig
+    rows = {"positions": layout.n, "velocities": layout.n, "input": layout.m + 1}.get(quantity, 2)
+    fig = _figure(7.0, 1.4 + 1.8 * rows)
+    if quantity == "positions":
+        axes = _draw_positions(fig, items, layout, angles)
+    elif quantity == "velocities":
+        axes = _draw_velocities(fig, items, layout, angles)
+    elif quantity == "input":
+        axes = _draw_input(fig, items, layout, False)
+    else:
+        axes = _draw_lyapunov(fig, items, 1e-6, 1e-9, annotate=False)
+        axes[0].legend(fontsize="small", ncols=2)
+        _finish(axes, items, title, fig, legend=False)
+        return fig
+    _finish(axes, items, title, fig)
+    return fig
+
+
+def save_figure(fig: Any, path: str | os.PathLike[str], *, dpi: float = 150, **kwargs: Any) -> str:
+    """Write a figure to ``path`` (format from the suffix: .png, .pdf, .svg...).
+
+    Creates missing parent folders. The image is ``figsize * dpi`` pixels, e.g. 7 x 3.6 in
+    at 150 dpi gives 1050 x 540 px; pass ``bbox_inches="tight"`` to crop instead.
+
+    Args:
+        fig: a Figure from one of the ``plot_*`` functions (or any matplotlib Figure).
+        path: file to write.
+        dpi: resolution [dots per inch].
+        **kwargs: passed to :meth:`matplotlib.figure.Figure.savefig`.
+
+    Returns:
+        The path written, as a string.
+    """
+    path = os.fspath(path)
+    parent = os.path.dirname(path)
+    if parent:
+        os.makedirs(parent, exist_ok=True)
+    fig.savefig(path, dpi=dpi, **kwargs)
+    return path
