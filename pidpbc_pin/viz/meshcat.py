@@ -1,0 +1,806 @@
+"""3-D playback of a robot or a closed-loop trajectory with MeshCat.
+
+Two ways to watch a :class:`~pidpbc_pin.simulate.Trajectory`:
+
+- :func:`play` drives a live MeshCat viewer (Pinocchio's
+  ``pinocchio.visualize.MeshcatVisualizer`` with the robot's URDF visual geometry) at the
+  simulation's real-time rate, e.g. inside a Jupyter notebook;
+- :func:`save_html` (or :func:`static_html` for the string) writes a single, self-contained
+  HTML file: MeshCat's viewer JavaScript, the robot's meshes and a ``meshcat.animation``
+  clip are inlined, nothing is fetched from the network, and any browser plays it offline.
+
+:func:`save_html` starts no server: the MeshCat commands that Pinocchio's visualiser sends are
+collected in memory by a window object that keeps the scene tree the way the MeshCat server
+does, then written out as HTML. :func:`play` needs a server (it starts one unless given a
+viewer) because a browser has to be connected to it.
+
+The paper's example systems move in the x-z plane; the default camera looks along the +y axis
+(x to the right, z up) and is placed to frame the bounding box of the bodies over the whole
+motion (:func:`fit_camera`).
+
+meshcat is an optional dependency, imported only when one of these functions runs; its absence
+raises :class:`MeshcatUnavailable` (a :class:`~pidpbc_pin.errors.PidPbcError` and an
+``ImportError``) saying what to install.
+"""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import math
+import os
+import re
+import sys
+import time
+import warnings
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import PidPbcError
+
+__all__ = [
+    "CameraView",
+    "MeshcatUnavailable",
+    "NotSelfContained",
+    "external_urls",
+    "fit_camera",
+    "play",
+    "save_html",
+    "static_html",
+]
+
+#: Node under which the robot's geometry is placed in the viewer.
+ROOT_NODE = "pinocchio"
+
+
+class MeshcatUnavailable(PidPbcError, ImportError):
+    """meshcat (or Pinocchio's MeshCat visualiser) cannot be imported."""
+
+    def __init__(self, cause: BaseException | None = None) -> None:
+        msg = (
+            "3-D playback needs the 'meshcat' package: pip install meshcat"
+            + (f" (import failed: {cause})" if cause is not None else "")
+        )
+        super().__init__(msg)
+
+
+class NotSelfContained(PidPbcError, ValueError):
+    """A generated HTML page would fetch something from outside the file.
+
+    Attributes:
+        urls: the external references found.
+    """
+
+    def __init__(self, urls: Sequence[str]) -> None:
+        self.urls = tuple(urls)
+        shown = ", ".join(repr(u) for u in self.urls[:5])
+        more = f" and {len(self.urls) - 5} more" if len(self.urls) > 5 else ""
+        super().__init__(
+            f"the HTML animation is not self-contained: it references {shown}{more}; "
+            "only data: URIs are allowed"
+        )
+
+
+@contextlib.contextmanager
+def _quiet_imports() -> Iterator[None]:
+    """Hide the DeprecationWarning that ``import meshcat`` raises (zmq.eventloop)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", category=DeprecationWarning)
+        yield
+
+
+def _meshcat() -> Any:
+    try:
+        with _quiet_imports():
+            import meshcat
+            import meshcat.animation  # noqa: F401
+    except ImportError as exc:
+        raise MeshcatUnavailable(exc) from exc
+    return meshcat
+
+
+def _visualizer_class() -> Any:
+    _meshcat()
+    try:
+        with _quiet_imports():
+            from pinocchio.visualize import MeshcatVisualizer
+    except ImportError as exc:
+        raise MeshcatUnavailable(exc) from exc
+    return MeshcatVisualizer
+
+
+# --------------------------------------------------------------------------- in-memory window
+class _Node:
+    __slots__ = ("animation", "children", "object", "properties", "transform")
+
+    def __init__(self) -> None:
+        self.children: dict[str, _Node] = {}
+        self.object: bytes | None = None
+        self.properties: list[bytes] = []
+        self.transform: bytes | None = None
+        self.animation: bytes | None = None
+
+    def find(self, path: Sequence[str]) -> _Node:
+        node = self
+        for name in path:
+            node = node.children.setdefault(name, _Node())
+        return node
+
+    def walk(self) -> Iterator[_Node]:
+        yield self
+        for child in self.children.values():
+            yield from child.walk()
+
+
+class _RecordingWindow:
+    """Stands in for ``meshcat.visualizer.ViewerWindow`` without a server.
+
+    Keeps the scene the way MeshCat's server does (last transform and object per node,
+    properties in order, ``delete`` removes a subtree) and turns it into the viewer commands
+    of a static page.
+    """
+
+    web_url = None
+    zmq_url = None
+
+    def __init__(self) -> None:
+        self.tree = _Node()
+
+    def send(self, command: Any) -> None:
+        import umsgpack
+
+        data = command.lower()
+        cmd = data["type"]
+        path = [p for p in data["path"].split("/") if p]
+        blob = umsgpack.packb(data)
+        if cmd == "set_transform":
+            self.tree.find(path).transform = blob
+        elif cmd == "set_object":
+            node = self.tree.find(path)
+            node.object = blob
+            node.properties = []
+        elif cmd == "set_property":
+            self.tree.find(path).properties.append(blob)
+        elif cmd == "set_animation":
+            self.tree.find(path).animation = blob
+        elif cmd == "delete":
+            if path:
+                parent = self.tree.find(path[:-1])
+                parent.children.pop(path[-1], None)
+            else:
+                self.tree = _Node()
+        else:
+            raise PidPbcError(f"MeshCat command {cmd!r} needs a live viewer (use play())")
+
+    def commands(self) -> list[bytes]:
+        """Scene commands in tree order, animations last (they refer to the nodes)."""
+        scene: list[bytes] = []
+        animations: list[bytes] = []
+        for node in self.tree.walk():
+            if node.object is not None:
+                scene.append(node.object)
+            scene.extend(node.properties)
+            if node.transform is not None:
+                scene.append(node.transform)
+            if node.animation is not None:
+                animations.append(node.animation)
+        return scene + animations
+
+    def get_scene(self) -> str:
+        return _page(self.commands())
+
+    def get_image(self) -> Any:
+        raise PidPbcError("capturing an image needs a browser connected to a live viewer")
+
+    def open(self) -> _RecordingWindow:
+        raise PidPbcError("an in-memory MeshCat scene has no URL to open; use play()")
+
+    def wait(self) -> str:
+        return ""
+
+    def close(self) -> None:
+        return None
+
+
+def _viewer_js() -> str:
+    meshcat = _meshcat()
+    path = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
+    with open(path, encoding="utf-8") as f:
+        js = f.read()
+    # An inline <script> ends at the first "</script"; MeshCat's bundle has none, but guard.
+    return js.replace("</script", "<\\/script")
+
+
+_DECODE_JS = """
+function pidpbcCommand(b64) {
+  var s = atob(b64), a = new Uint8Array(s.length);
+  for (var i = 0; i < s.length; i++) a[i] = s.charCodeAt(i);
+  viewer.handle_command_bytearray(a);
+}
+"""
+
+
+def _page(commands: Sequence[bytes], after: str = "", title: str = "MeshCat") -> str:
+    """A self-contained HTML page that replays ``commands`` in order, then runs ``after``."""
+    calls = "\n".join(f'pidpbcCommand("{base64.b64encode(c).decode("ascii")}");' for c in commands)
+    return f"""<!DOCTYPE html>
+<html>
+<head>
+<meta charset="utf-8">
+<title>{_escape(title)}</title>
+<style>
+body {{ margin: 0; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<script>
+{_viewer_js()}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+{_DECODE_JS}
+{calls}
+{after}
+</script>
+</body>
+</html>
+"""
+
+
+def _escape(text: str) -> str:
+    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
+# --------------------------------------------------------------------------- URL check
+_QUOTE = r"""["']?\s*"""
+_EXTERNAL = r"""((?:[a-zA-Z][a-zA-Z0-9+.-]*:)?//[^"'\s)>]*)"""
+_URL_PATTERNS = [
+    re.compile(prefix + _QUOTE + _EXTERNAL)
+    for prefix in (
+        r"""\b(?:src|href|action|poster|srcset|background)\s*=\s*""",  # HTML attributes
+        r"""url\(\s*""",  # CSS
+        r"""@import\s+(?:url\()?\s*""",
+        r"""\b(?:fetch|import|importScripts)\s*\(\s*""",  # JavaScript
+        r"""\bfrom\s+(?=["'])""",
+        r"""\bnew\s+(?:WebSocket|EventSource|(?:Shared)?Worker)\(\s*""",
+        r"""\.open\(\s*["'][A-Z]+["']\s*,\s*""",  # XMLHttpRequest
+    )
+]
+
+
+def external_urls(html: str) -> list[str]:
+    """References in ``html`` that a browser would fetch from outside the page.
+
+    Looks for absolute or protocol-relative URLs (``https://``, ``//host``, ``ws://``...) in
+    ``src=``/``href=``-like attributes, CSS ``url(...)`` and ``@import``, and JavaScript
+    ``fetch(...)``, ``import``, ``XMLHttpRequest.open``, ``WebSocket``/``Worker``
+    constructors. ``data:`` and ``blob:`` URIs, and strings that are never fetched (such as
+    the XHTML namespace ``http://www.w3.org/1999/xhtml`` in ``createElementNS``), are not
+    reported.
+
+    Returns:
+        The URLs found, in order of appearance (duplicates removed).
+    """
+    found: list[tuple[int, str]] = []
+    for pattern in _URL_PATTERNS:
+        for match in pattern.finditer(html):
+            found.append((match.start(1), match.group(1)))
+    seen: dict[str, None] = {}
+    for _, url in sorted(found):
+        seen.setdefault(url, None)
+    return list(seen)
+
+
+# --------------------------------------------------------------------------- camera
+@dataclass(frozen=True)
+class CameraView:
+    """A camera placement in world coordinates [m].
+
+    Attributes:
+        target: point looked at (the orbit centre of MeshCat's mouse controls).
+        position: camera position.
+        fov_deg: vertical field of view [deg]; ``None`` keeps MeshCat's (75 deg). A narrow
+            one seen from farther away flattens the perspective, closer to the paper's
+            side views.
+    """
+
+    target: tuple[float, float, float]
+    position: tuple[float, float, float]
+    fov_deg: float | None = None
+
+    def __post_init__(self) -> None:
+        target = tuple(float(x) for x in np.asarray(self.target, dtype=float).reshape(-1))
+        position = tuple(float(x) for x in np.asarray(self.position, dtype=float).reshape(-1))
+        if len(target) != 3 or len(position) != 3:
+            raise ValueError("a CameraView needs a 3-vector target and a 3-vector position")
+        if not all(math.isfinite(x) for x in target + position):
+            raise ValueError(f"camera target and position must be finite, got {target}, {position}")
+        if np.allclose(target, position):
+            raise ValueError("the camera position coincides with its target")
+        if self.fov_deg is not None and not (0.0 < float(self.fov_deg) < 180.0):
+            raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+        object.__setattr__(self, "target", target)
+        object.__setattr__(self, "position", position)
+        if self.fov_deg is not None:
+            object.__setattr__(self, "fov_deg", float(self.fov_deg))
+
+    def apply(self, vis: Any) -> None:
+        """Point MeshCat's default camera of ``vis`` (a ``meshcat.Visualizer``) this way.
+
+        MeshCat's mouse controls orbit about, and its camera looks at, the world origin,
+        whatever the transform of ``/Cameras/default``. So the scene is moved instead: the
+        nodes ``/meshcat`` (everything a ``meshcat.Visualizer`` draws), ``/Grid`` and
+        ``/Axes`` are translated by ``-target``, and the camera is placed at
+        ``position - target``. Its node ``/Cameras/default/rotated`` is rotated by +90 deg
+        about x (three.js is y-up), so a world offset (dx, dy, dz) is set as (dx, dz, -dy).
+        """
+        target = np.asarray(self.target)
+        offset = np.asarray(self.position) - target
+        shift = np.eye(4)
+        shift[:3, 3] = -target
+        for node in ("/meshcat", "/Grid", "/Axes"):
+            vis[node].set_transform(shift)
+        vis["/Cameras/default"].set_transform(np.eye(4))
+        camera = vis["/Cameras/default/rotated/<object>"]
+        camera.set_property("position", [float(offset[0]), float(offset[2]), float(-offset[1])])
+        if self.fov_deg is not None:
+            camera.set_property("fov", self.fov_deg)
+
+
+def _local_box(geometry_object: Any) -> np.ndarray | None:
+    """The 8 corners (8, 3) [m] of a geometry's bounding box in its own frame, scaled."""
+    geom = geometry_object.geometry
+    try:
+        geom.computeLocalAABB()
+        box = geom.aabb_local
+        lo, hi = np.asarray(box.min_, dtype=float), np.asarray(box.max_, dtype=float)
+    except (AttributeError, RuntimeError):
+        return None
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        return None  # unbounded shapes (planes, half-spaces)
+    scale = np.asarray(geometry_object.meshScale, dtype=float).reshape(-1)
+    lo, hi = lo * scale, hi * scale
+    return np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+
+
+def _motion_boxes(robot: Any, qs: np.ndarray, max_frames: int = 200) -> tuple[Any, Any]:
+    """World bounding boxes (lo, hi) [m] of the moving and of the static visuals over qs."""
+    import pinocchio as pin
+
+    model = robot.model
+    gmodel = robot.visual_model
+    data = model.createData()
+    gdata = pin.GeometryData(gmodel)
+    step = max(1, int(math.ceil(len(qs) / max_frames)))
+    sample = list(qs[::step]) + [qs[-1]]
+    boxes = [_local_box(g) for g in gmodel.geometryObjects]
+    moving: list[np.ndarray] = []
+    static: list[np.ndarray] = []
+    for q in sample:
+        pin.forwardKinematics(model, data, robot.configuration(q))
+        pin.updateGeometryPlacements(model, data, gmodel, gdata)
+        for k, g in enumerate(gmodel.geometryObjects):
+            corners = boxes[k]
+            if corners is None:
+                continue
+            M = gdata.oMg[k]
+            world = corners @ np.asarray(M.rotation).T + np.asarray(M.translation)
+            (moving if g.parentJoint != 0 else static).append(world)
+    def bounds(points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+        if not points:
+            return None
+        pts = np.concatenate(points)
+        return pts.min(axis=0), pts.max(axis=0)
+
+    return bounds(moving), bounds(static)
+
+
+def _joint_axes(robot: Any, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
+    """(kind, unit world axis) of each joint at q: rotation axis or sliding direction."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    J = pin.computeJointJacobians(robot.model, data, robot.configuration(q))
+    axes = []
+    for k in range(robot.model.nv):
+        w, v = J[3:, k], J[:3, k]
+        if np.linalg.norm(w) > 1e-9:
+            axes.append(("revolute", w / np.linalg.norm(w)))
+        elif np.linalg.norm(v) > 1e-9:
+            axes.append(("prismatic", v / np.linalg.norm(v)))
+    return axes
+
+
+def _view_axis(robot: Any, qs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:
+    """The horizontal world axis, x or y, to look along so that the motion is seen flat.
+
+    Revolute axes along it and sliding directions across it count for it; when that does
+    not decide, the axis along which the bodies' bounding box is thinnest wins.
+    """
+    score = {"x": 0.0, "y": 0.0}
+    for kind, axis in _joint_axes(robot, qs[0]):
+        for name, e in (("x", 0), ("y", 1)):
+            score[name] += abs(axis[e]) if kind == "revolute" else -abs(axis[e])
+    if abs(score["x"] - score["y"]) > 1e-6:
+        return max(score, key=lambda k: score[k])
+    return "x" if (hi[0] - lo[0]) < (hi[1] - lo[1]) else "y"
+
+
+def fit_camera(
+    robot: Any,
+    qs: Any,
+    *,
+    axis: str = "auto",
+    aspect: float = 4.0 / 3.0,
+    fov_deg: float = 30.0,
+    margin: float = 1.15,
+    min_half_size: float = 0.05,
+) -> CameraView:
+    """A side camera, z up, looking horizontally at the motion and framing it.
+
+    The paper's systems move in the x-z plane and are seen from the -y side looking along +y
+    (x to the right). A robot that moves in the y-z plane (revolute joints about x) is seen
+    from the +x side looking along -x (y to the right). ``axis="auto"`` picks between the
+    two from the joint axes at the first configuration.
+
+    The box framed is the union over ``qs`` of the world bounding boxes of the robot's moving
+    visual geometry, joined with its static geometry (parts fixed to the world) unless that
+    would more than double the box's diagonal (a long rail or incline is then cropped).
+
+    Args:
+        robot: a :class:`~pidpbc_pin.robot.Robot`.
+        qs: configurations (N, n) or (n,) in the paper's coordinates (q_u, q_a).
+        axis: ``"y"`` (look along +y), ``"x"`` (look along -x) or ``"auto"``.
+        aspect: width / height of the view [-]; 4/3 for an 800 x 600 page.
+        fov_deg: vertical field of view of the camera [deg].
+        margin: factor > 1 of free space around the box [-].
+        min_half_size: smallest half-extent framed [m].
+
+    Returns:
+        The :class:`CameraView`.
+    """
+    if axis not in ("auto", "x", "y"):
+        raise ValueError(f"axis must be 'auto', 'x' or 'y', got {axis!r}")
+    qs = np.atleast_2d(np.asarray(qs, dtype=float))
+    if qs.shape[1] != robot.n:
+        raise ValueError(f"configurations have {qs.shape[1]} entries; expected {robot.n}")
+    moving, static = _motion_boxes(robot, qs)
+    box = moving or static
+    if box is None:
+        lo, hi = -np.full(3, min_half_size), np.full(3, min_half_size)
+    else:
+        lo, hi = box
+        if moving is not None and static is not None:
+            ulo, uhi = np.minimum(lo, static[0]), np.maximum(hi, static[1])
+            if np.linalg.norm(uhi - ulo) <= 2.0 * np.linalg.norm(hi - lo):
+                lo, hi = ulo, uhi
+    if axis == "auto":
+        axis = _view_axis(robot, qs, lo, hi)
+    centre = 0.5 * (lo + hi)
+    half = np.maximum(0.5 * (hi - lo), min_half_size)
+    across, depth = (half[0], half[1]) if axis == "y" else (half[1], half[0])
+    tan = math.tan(math.radians(fov_deg) / 2.0)
+    reach = margin * max(half[2], across / aspect) / tan
+    distance = reach + depth  # from the box centre, so that the near face is at `reach`
+    offset = np.array([0.0, -distance, 0.0]) if axis == "y" else np.array([distance, 0.0, 0.0])
+    return CameraView(tuple(centre), tuple(centre + offset), fov_deg)
+
+
+# --------------------------------------------------------------------------- frames
+def _robot_of(traj_or_robot: Any, robot: Any = None) -> tuple[Any, Any]:
+    """(robot, trajectory or None) from a Trajectory or a Robot."""
+    if hasattr(traj_or_robot, "model") and hasattr(traj_or_robot, "configuration"):
+        return traj_or_robot, None
+    if robot is None:
+        robot = getattr(getattr(traj_or_robot, "controller", None), "robot", None)
+    if robot is None:
+        raise ValueError(
+            f"cannot tell which robot moves in this {type(traj_or_robot).__name__}: it has no "
+            ".controller.robot (e.g. after Trajectory.load_npz); pass robot=..."
+        )
+    return robot, traj_or_robot
+
+
+def _samples(
+    robot: Any, traj: Any, q: Any, t: Any, fps: float, rate: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Frame times on the simulation clock [s] and configurations (K, n), ``fps`` per second
+    of playback (so one frame per ``rate / fps`` seconds of simulated time)."""
+    if not (fps > 0 and math.isfinite(fps)):
+        raise ValueError(f"fps must be positive, got {fps}")
+    if not (rate > 0 and math.isfinite(rate)):
+        raise ValueError(f"rate must be positive, got {rate}")
+    if traj is not None:
+        times = np.asarray(traj.t, dtype=float)
+        qs = np.asarray(traj.q, dtype=float)
+    else:
+        qs = np.zeros((1, robot.n)) if q is None else np.atleast_2d(np.asarray(q, dtype=float))
+        times = (
+            np.arange(len(qs)) / fps * rate if t is None else np.asarray(t, dtype=float).reshape(-1)
+        )
+    if qs.ndim != 2 or qs.shape[1] != robot.n:
+        raise ValueError(f"configurations have shape {qs.shape}; expected (N, {robot.n})")
+    if times.shape != (len(qs),):
+        raise ValueError(f"{times.size} times for {len(qs)} configurations")
+    if len(qs) > 1:
+        if np.any(np.diff(times) < 0):
+            raise ValueError("times must be non-decreasing")
+        # a set-point change holds two samples at one instant; q is continuous there
+        keep = np.append(np.diff(times) > 0, True)
+        times, qs = times[keep], qs[keep]
+    if len(qs) == 1:
+        return times[:1], qs[:1]
+    count = int(math.floor((times[-1] - times[0]) * fps / rate + 1e-9)) + 1
+    frame_t = times[0] + np.arange(count) * rate / fps
+    frame_q = np.stack([np.interp(frame_t, times, qs[:, i]) for i in range(robot.n)], axis=1)
+    return frame_t, frame_q
+
+
+def _load(robot: Any, vis: Any, camera: CameraView | None, grid: bool) -> Any:
+    """A Pinocchio MeshcatVisualizer of ``robot`` drawing into the meshcat Visualizer ``vis``."""
+    cls = _visualizer_class()
+    viz = cls(robot.model, None, robot.visual_model)
+    with _quiet_imports():
+        viz.initViewer(viewer=vis)
+        viz.loadViewerModel(rootNodeName=ROOT_NODE)
+    _scene_options(vis, camera, grid)
+    return viz
+
+
+def _scene_options(vis: Any, camera: CameraView | None, grid: bool) -> None:
+    if camera is not None:
+        camera.apply(vis)
+    vis["/Grid"].set_property("visible", bool(grid))
+
+
+def _camera(robot: Any, qs: np.ndarray, camera: Any) -> CameraView | None:
+    if camera is None or camera == "auto":
+        return fit_camera(robot, qs)
+    if camera is False or camera == "default":
+        return None
+    if isinstance(camera, CameraView):
+        return camera
+    if isinstance(camera, dict):
+        return CameraView(camera["target"], camera["position"])
+    raise ValueError(
+        f"camera must be 'auto', 'default', a CameraView or a dict(target=, position=); "
+        f"got {camera!r}"
+    )
+
+
+# --------------------------------------------------------------------------- static HTML
+def static_html(
+    traj_or_robot: Any,
+    q: Any = None,
+    *,
+    t: Any = None,
+    fps: float = 30.0,
+    rate: float = 1.0,
+    camera: Any = "auto",
+    play: bool = True,
+    loop: bool = True,
+    start_time: float | None = None,
+    grid: bool = False,
+    title: str | None = None,
+    robot: Any = None,
+) -> str:
+    """The self-contained HTML page of :func:`save_html`, as a string."""
+    meshcat = _meshcat()
+    robot, traj = _robot_of(traj_or_robot, robot)
+    frame_t, frame_q = _samples(robot, traj, q, t, fps, rate)
+    view = _camera(robot, frame_q, camera)
+    window = _RecordingWindow()
+    vis = meshcat.Visualizer(window=window)
+    viz = _load(robot, vis, view, grid)
+    viz.display(robot.configuration(frame_q[0]))
+
+    after = ""
+    if len(frame_q) > 1:
+        anim = _animation(meshcat, robot, viz, vis, frame_q, fps)
+        vis.set_animation(anim, play=bool(play), repetitions=math.inf if loop else 1)
+        duration = (len(frame_q) - 1) / fps
+        if start_time is not None:
+            start = float(start_time)
+            if not math.isfinite(start):
+                raise ValueError(f"start_time must be finite, got {start_time}")
+            # seconds of playback: simulated time from the first frame, divided by rate
+            seek = min(max((start - frame_t[0]) / rate, 0.0), duration)
+            after = _seek_js(seek, bool(play))
+    name = title or getattr(traj, "robot_name", None) or robot.name
+    html = _page(window.commands(), after=after, title=f"{name} - pidpbc_pin")
+    urls = external_urls(html)
+    if urls:
+        raise NotSelfContained(urls)
+    return html
+
+
+def _seek_js(seconds: float, keep_playing: bool) -> str:
+    """Move MeshCat's animator to ``seconds`` of its clip (and pause there unless playing)."""
+    resume = "" if keep_playing else "a.pause();"
+    seconds = float(seconds)
+    return (
+        "(function () { var a = viewer.animator; if (!a.actions.length) return;"
+        f" a.play(); {resume} a.seek({seconds!r}); a.display_progress({seconds!r}); }})();"
+    )
+
+
+def _animation(
+    meshcat: Any, robot: Any, viz: Any, vis: Any, frame_q: np.ndarray, fps: float
+) -> Any:
+    """A ``meshcat.animation.Animation`` with one keyframe per row of frame_q.
+
+    Keys are rigid placements (position, quaternion) of each visual; mesh scales stay those
+    of the static scene, since an animation track of MeshCat carries no scale.
+    """
+    import pinocchio as pin
+
+    anim = meshcat.animation.Animation(default_framerate=fps)
+    gmodel = viz.visual_model
+    gdata = viz.visual_data
+    names = [viz.getViewerNodeName(g, pin.GeometryType.VISUAL) for g in gmodel.geometryObjects]
+    for k, q in enumerate(frame_q):
+        pin.forwardKinematics(viz.model, viz.data, robot.configuration(q))
+        pin.updateGeometryPlacements(viz.model, viz.data, gmodel, gdata)
+        with anim.at_frame(vis, k) as frame:
+            for gid, name in enumerate(names):
+                frame[name].set_transform(gdata.oMg[gid].homogeneous)
+    return anim
+
+
+def save_html(
+    traj_or_robot: Any,
+    path: str | os.PathLike[str],
+    q: Any = None,
+    *,
+    t: Any = None,
+    fps: float = 30.0,
+    rate: float = 1.0,
+    camera: Any = "auto",
+    play: bool = True,
+    loop: bool = True,
+    start_time: float | None = None,
+    grid: bool = False,
+    title: str | None = None,
+    robot: Any = None,
+) -> str:
+    """Write a self-contained HTML animation of a trajectory (or a robot pose) to ``path``.
+
+    The page holds MeshCat's viewer, the robot's visual geometry and a keyframe animation
+    (``meshcat.animation.Animation``, ``fps`` keyframes per second of playback, linearly
+    interpolated from the trajectory); it fetches nothing from the network (checked: a page
+    that would raises :class:`NotSelfContained`). No MeshCat server is started.
+
+    Args:
+        traj_or_robot: a :class:`~pidpbc_pin.simulate.Trajectory`, or a
+            :class:`~pidpbc_pin.robot.Robot` together with ``q``.
+        path: HTML file to write (parent folders are created).
+        q: with a Robot: one configuration (n,) or a sequence (N, n), in (q_u, q_a) order
+            [rad] / [m]; the zero configuration if omitted.
+        t: with a Robot and a sequence q: its times (N,) [s]; default ``rate / fps`` apart.
+        fps: keyframes per second of playback [1/s].
+        rate: playback speed [-]: 1 is real time, 0.5 half speed.
+        camera: ``"auto"`` (:func:`fit_camera`: look along +y framing the motion),
+            ``"default"`` (MeshCat's own), a :class:`CameraView` or
+            ``dict(target=..., position=...)`` [m].
+        play: start playing when the page opens.
+        loop: repeat forever (else play once).
+        start_time: simulated time [s] at which the animation opens (paused there if
+            ``play`` is False): handy for a still of a given instant.
+        grid: show MeshCat's ground grid (seen edge-on from the side camera, it is off by
+            default).
+        title: page title; defaults to the robot name.
+        robot: the Robot of a trajectory that has no ``controller`` (loaded from a file).
+
+    Returns:
+        The path written, as a string.
+    """
+    html = static_html(
+        traj_or_robot,
+        q,
+        t=t,
+        fps=fps,
+        rate=rate,
+        camera=camera,
+        play=play,
+        loop=loop,
+        start_time=start_time,
+        grid=grid,
+        title=title,
+        robot=robot,
+    )
+    path = os.fspath(path)
+    parent = os.path.dirname(path)
+    if parent:
+        os.makedirs(parent, exist_ok=True)
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(html)
+    return path
+
+
+# --------------------------------------------------------------------------- live playback
+def _in_notebook() -> bool:
+    ipython = sys.modules.get("IPython")
+    if ipython is None:
+        return False
+    shell = ipython.get_ipython()
+    return shell is not None and hasattr(shell, "kernel")
+
+
+def play(
+    traj_or_robot: Any,
+    q: Any = None,
+    *,
+    t: Any = None,
+    viewer: Any = None,
+    rate: float = 1.0,
+    fps: float = 30.0,
+    camera: Any = "auto",
+    show: bool | None = None,
+    wait: bool = False,
+    repeat: int = 1,
+    grid: bool = False,
+    robot: Any = None,
+) -> Any:
+    """Play a trajectory (or show a robot pose) live in a MeshCat viewer.
+
+    Frames are time-stamped on the simulation clock and shown at wall-clock time
+    ``(t_k - t_0) / rate``: the call sleeps between frames and skips none, so a slow
+    connection only delays. In a Jupyter notebook a new viewer is displayed in the cell
+    output first.
+
+    Args:
+        traj_or_robot: a :class:`~pidpbc_pin.simulate.Trajectory`, or a Robot with ``q``.
+        q: with a Robot: one configuration (n,) or a sequence (N, n) [rad] / [m].
+        t: with a Robot and a sequence q: its times (N,) [s].
+        viewer: a ``meshcat.Visualizer`` or a Pinocchio ``MeshcatVisualizer`` returned by an
+            earlier call, to reuse; by default a new one (with its own server) is started.
+        rate: playback speed [-]: 1 is real time.
+        fps: frames per second of playback [1/s].
+        camera: as in :func:`save_html`.
+        show: display the viewer in the notebook cell (default: when running in a notebook
+            and the viewer is new).
+        wait: block until a browser is connected to the viewer before playing.
+        repeat: number of times to play the motion.
+        grid: show MeshCat's ground grid.
+        robot: the Robot of a trajectory that has no ``controller``.
+
+    Returns:
+        The Pinocchio ``MeshcatVisualizer``; pass it back as ``viewer=`` to reuse the window,
+        ``.viewer.url()`` gives its address.
+    """
+    meshcat = _meshcat()
+    robot, traj = _robot_of(traj_or_robot, robot)
+    frame_t, frame_q = _samples(robot, traj, q, t, fps, rate)
+    view = _camera(robot, frame_q, camera)
+    created = viewer is None
+    if viewer is not None and hasattr(viewer, "viewer") and hasattr(viewer, "display"):
+        viz = viewer
+        _scene_options(viz.viewer, view, grid)
+    else:
+        if viewer is None:
+            with _quiet_imports():
+                viewer = meshcat.Visualizer()
+        viz = _load(robot, viewer, view, grid)
+    if show is None:
+        show = created and _in_notebook()
+    if show:
+        from IPython.display import display
+
+        display(viz.viewer.jupyter_cell())
+    if wait:
+        viz.viewer.wait()
+    for _ in range(max(int(repeat), 1)):
+        start = time.perf_counter()
+        for tk, qk in zip(frame_t, frame_q):
+            delay = start + (tk - frame_t[0]) / rate - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            viz.display(robot.configuration(qk))
+    return viz
