@@ -691,6 +691,16 @@ def check_assumptions(
     Cost per sample: one ``crba``, n ``computeRNEADerivatives`` (the dominant term), three
     ``computeGeneralizedGravityDerivatives`` and one ``computeGeneralizedGravity``; the
     reductions are vectorised over chunks of samples.
+
+    Example:
+
+    >>> import pidpbc_pin as pp
+    >>> robot = pp.Robot.from_example_robot_data("double_pendulum", actuated=["joint1"])
+    >>> report = pp.check_assumptions(robot, samples=32, seed=0)
+    >>> report.in_class, [r.name for r in report.failed()]
+    (False, ['A3', 'A4', 'A8', 'A9'])
+    >>> report["A2"].holds, report["A2"].residual < 1e-12
+    (True, True)
     """
     if not isinstance(robot, Robot):
         raise ConfigurationError(
