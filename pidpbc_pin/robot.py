@@ -647,13 +647,17 @@ class Robot:
         q = self._check_vector(q)
         qp = self._configuration(q)
         n = self.n
-        D = np.empty((n, n, n))
+        D = np.empty((n, n, n))  # Pinocchio's order first, reordered once at the end
         zero = np.zeros(n)
+        a = np.zeros(n)
         for j in range(n):
-            a = np.zeros(n)
-            a[self._idx[j]] = 1.0
+            a[:] = 0.0
+            a[j] = 1.0
             dtau_dq, _, _ = pin.computeRNEADerivatives(self._model0, self._data0, qp, zero, a)
-            D[:, j, :] = self._perm_matrix(np.array(dtau_dq))
+            D[:, j, :] = dtau_dq
+        if not self._identity_order:
+            idx = self._idx
+            D = D[np.ix_(idx, idx, idx)]
         return D
 
     def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
