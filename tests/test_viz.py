@@ -677,3 +677,16 @@ def test_meshcat_deprecation_warning_does_not_reach_the_user(tmp_path):
     )
     assert out.returncode == 0, out.stderr[-2000:]
     assert (tmp_path / "pose.html").stat().st_size > 100_000
+
+
+def test_embed_wraps_the_page_in_an_iframe(traj):
+    pytest.importorskip("IPython")
+    html = vm.embed(traj, height=300, fps=10).data
+    assert html.startswith('<div style="height: 300px;') and '<iframe srcdoc="' in html
+    start = html.index('<iframe srcdoc="') + len('<iframe srcdoc="')
+    inner = html[start : html.rindex('" style=')]
+    assert '"' not in inner, "quotes in srcdoc must be escaped"
+    page = inner.replace("&quot;", '"').replace("&amp;", "&")
+    assert page.startswith("<!DOCTYPE html>") and page.rstrip().endswith("</html>")
+    commands = decode_commands(page)
+    assert by_type(commands, "set_animation") and by_type(commands, "set_object")

@@ -45,6 +45,7 @@ __all__ = [
     "CameraView",
     "MeshcatUnavailable",
     "NotSelfContained",
+    "embed",
     "external_urls",
     "fit_camera",
     "play",
@@ -722,6 +723,32 @@ def save_html(
     with open(path, "w", encoding="utf-8") as f:
         f.write(html)
     return path
+
+
+def embed(traj_or_robot: Any, q: Any = None, *, height: int = 420, **kwargs: Any) -> Any:
+    """The page of :func:`static_html` in an ``<iframe srcdoc>``, for a notebook cell.
+
+    Unlike :func:`play` it needs no server, so it also shows in a notebook executed
+    headless and then opened in Jupyter. The page (about 2 MB with MeshCat's viewer) is
+    stored in the notebook.
+
+    Args:
+        traj_or_robot, q: as in :func:`save_html`.
+        height: height of the frame [px].
+        **kwargs: passed to :func:`static_html` (``fps``, ``camera``, ``start_time``...).
+
+    Returns:
+        An ``IPython.display.HTML`` object.
+    """
+    from IPython.display import HTML
+
+    page = static_html(traj_or_robot, q, **kwargs)
+    srcdoc = page.replace("&", "&amp;").replace('"', "&quot;")
+    return HTML(
+        f'<div style="height: {int(height)}px; width: 100%; overflow: hidden; resize: both">'
+        f'<iframe srcdoc="{srcdoc}" style="width: 100%; height: 100%; border: none">'
+        "</iframe></div>"
+    )
 
 
 # --------------------------------------------------------------------------- live playback

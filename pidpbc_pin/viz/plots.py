@@ -451,7 +451,7 @@ def _draw_lyapunov(
     ax.set_ylabel("$H_d$, $U$ [J]")
     ax.set_title(r"Lyapunov function: $\dot H_d = -\|y_d\|^2_{K_P} \leq 0$")
     if len(items) == 1:
-        ax.legend(loc="center right", fontsize="small")
+        ax.legend(loc="best", fontsize="small")
     return [ax]
 
 
