@@ -569,7 +569,7 @@ def _camera(robot: Any, qs: np.ndarray, camera: Any) -> CameraView | None:
     if isinstance(camera, CameraView):
         return camera
     if isinstance(camera, dict):
-        return CameraView(camera["target"], camera["position"])
+        return CameraView(camera["target"], camera["position"], camera.get("fov_deg"))
     raise ValueError(
         f"camera must be 'auto', 'default', a CameraView or a dict(target=, position=); "
         f"got {camera!r}"
@@ -687,9 +687,10 @@ def save_html(
         t: with a Robot and a sequence q: its times (N,) [s]; default ``rate / fps`` apart.
         fps: keyframes per second of playback [1/s].
         rate: playback speed [-]: 1 is real time, 0.5 half speed.
-        camera: ``"auto"`` (:func:`fit_camera`: look along +y framing the motion),
-            ``"default"`` (MeshCat's own), a :class:`CameraView` or
-            ``dict(target=..., position=...)`` [m].
+        camera: ``"auto"`` (:func:`fit_camera`: a side view across the plane of motion,
+            along +y for the paper's x-z systems, framing the whole motion), ``"default"``
+            (MeshCat's own, looking along -x at the origin), a :class:`CameraView` or
+            ``dict(target=..., position=..., fov_deg=...)`` [m], [deg].
         play: start playing when the page opens.
         loop: repeat forever (else play once).
         start_time: simulated time [s] at which the animation opens (paused there if
