@@ -698,12 +698,18 @@ class Robot:
         return -w, w + v[self.s :]
 
     def unactuated_potential(self, q_u: Any) -> float:
-        """:math:`V_u(q_u) := V(q_u, 0)` [J]. Under A4, :math:`V = V_a + V_u`."""
+        """:math:`V_u(q_u) := V(q_u, 0) - V(0, 0)` [J], so that V_u(0) = 0.
+
+        Under A4, :math:`V(q) = V(0, 0) + V_a(q_a) + V_u(q_u)`; the constant V(0, 0) (where
+        the URDF's origins put the bodies) plays no role in the dynamics or the controller.
+        """
         q_u = self._check_vector(np.atleast_1d(q_u), "q_u", self.s)
-        return self.potential_energy(np.concatenate([q_u, np.zeros(self.m)]))
+        zero = np.zeros(self.n)
+        return self.potential_energy(np.concatenate([q_u, np.zeros(self.m)])) - self.potential_energy(zero)
 
     def actuated_potential(self, q_a: Any) -> float:
-        """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J]. Under A4, :math:`V = V_a + V_u`."""
+        """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J], so that V_a(0) = 0 (see
+        :meth:`unactuated_potential`)."""
         q_a = self._check_vector(np.atleast_1d(q_a), "q_a", self.m)
         zero = np.zeros(self.n)
         return self.potential_energy(np.concatenate([np.zeros(self.s), q_a])) - self.potential_energy(zero)
@@ -716,7 +722,8 @@ class Robot:
             H_u = \\tfrac12 \\dot q_u^\\top m_{uu}^s \\dot q_u + V_u(q_u), \\qquad
             H_a = \\tfrac12 \\dot q^\\top M_a(q_u) \\dot q,
 
-        with :math:`m^s_{uu} = m_{uu} - m_{au}^\\top m_{aa}^{-1} m_{au}` and
+        with V_u of :meth:`unactuated_potential`,
+        :math:`m^s_{uu} = m_{uu} - m_{au}^\\top m_{aa}^{-1} m_{au}` and
         :math:`M_a` of eq. ma. Under A1-A4, :math:`\\dot H_u = u^\\top y_u` and
         :math:`\\dot H_a = u^\\top y_a` with :math:`u = \\tau - \\nabla V_a`.
         """
