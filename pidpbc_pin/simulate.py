@@ -194,8 +194,10 @@ class Trajectory:
         - ``absolute=None``: :math:`b_i = \\text{band}\\cdot|e_i(t_0)|`, relative to the
           initial error (``reference="initial"``), or to the largest error
           :math:`\\max_t |e_i(t)|` (``reference="peak"``; use it for a coordinate that
-          starts at its set point and is then excited, e.g. the pendulum of a cart-pendulum
-          after a cart set-point change);
+          starts near its set point and is then excited, e.g. the pendulum of a
+          cart-pendulum after a cart set-point change). A coordinate whose initial error is
+          exactly 0 uses its largest error also with ``reference="initial"`` (a band of
+          zero width would never be entered);
         - ``absolute=b`` (a number [m]/[rad], or one per chosen coordinate): :math:`b_i = b`.
 
         The crossing of the band between two samples is located by linear interpolation.
@@ -218,7 +220,7 @@ class Trajectory:
             if not (math.isfinite(band) and band > 0):
                 raise ConfigurationError(f"band must be finite and > 0, got {band!r}")
             if reference == "initial":
-                ref = e[0]
+                ref = np.where(e[0] > 0, e[0], e.max(axis=0))
             elif reference == "peak":
                 ref = e.max(axis=0)
             else:
@@ -411,7 +413,7 @@ class Trajectory:
 
 # ---------------------------------------------------------------------------- integration
 class _NonFinite(Exception):
-    """Raised from the vector field to stop the integration (NaN, or a singular control law)."""
+    """A non-finite torque at a controller tick (a point of the solution) stops the run."""
 
     def __init__(self, t: float, x: np.ndarray, what: str, status: str = "nan") -> None:
         super().__init__(what)
@@ -419,11 +421,50 @@ class _NonFinite(Exception):
 
 
 @dataclass
+class _Monitor:
+    """Evaluation count of the vector field and its last non-finite evaluation.
+
+    The vector field never raises: at a non-finite value it returns NaN, which makes the
+    scipy integrator reject the step and retry with a smaller one (a trial point far from the
+    solution can overflow harmlessly). Only when the integrator then gives up is the run
+    stopped, as ``"nan"`` (or ``"singular_gain"``) if the last evaluations were non-finite.
+    """
+
+    nfev: int = 0
+    bad_nfev: int = -(10**9)
+    bad_t: float = float("nan")
+    bad_x: np.ndarray | None = None
+    bad_what: str = ""
+    bad_status: str = "nan"
+
+    def flag(self, t: float, x: np.ndarray, what: str, status: str = "nan") -> None:
+        self.bad_nfev, self.bad_t, self.bad_x = self.nfev, t, np.array(x, dtype=float)
+        self.bad_what, self.bad_status = what, status
+
+    def flag_trial_state(self, t: float, x: np.ndarray, dim: int) -> None:
+        """A non-finite trial state: a consequence of an earlier non-finite value of the same
+        step attempt, whose cause is kept, or else an overflow of the trial state itself."""
+        if self.recent(dim):
+            self.bad_nfev = self.nfev
+        else:
+            self.flag(t, x, "the integrator's trial state")
+
+    def recent(self, dim: int) -> bool:
+        """The last non-finite value came within the last step attempt or so."""
+        return self.nfev - self.bad_nfev <= 20 + 2 * dim
+
+
+@dataclass
 class _Stop:
+    """Why and where a run stopped; (t_ok, x_ok) is the last point of the solution kept when
+    (t, x) is a trial point of the integrator rather than a point of the solution."""
+
     status: str
     t: float
     x: np.ndarray
     detail: str
+    t_ok: float | None = None
+    x_ok: np.ndarray | None = None
 
 
 def _fmt(x: np.ndarray) -> str:
@@ -441,6 +482,7 @@ def _integrate(
     first_step: float | None,
     progress: Callable[[float], None] | None,
     emit: Callable[[float, np.ndarray], None],
+    monitor: _Monitor,
 ) -> tuple[_Stop | None, float, np.ndarray, float | None]:
     """Integrate x' = fun(t, x) from t0 to t1 with a scipy OdeSolver, sampling at t_out.
 
@@ -458,6 +500,10 @@ def _integrate(
     kw = {"rtol": opts["rtol"], "atol": opts["atol"]}
     if solver_cls is not LSODA:
         kw["max_step"] = opts["max_step"]
+    if not np.all(np.isfinite(fun(t0, x0))):
+        # non-finite at a point of the solution itself: nothing to retry
+        return (_Stop(monitor.bad_status, t0, np.array(x0, dtype=float), monitor.bad_what),
+                t0, x0, None)
     solver = solver_cls(fun, t0, x0, t1, first_step=fs, **kw)
     g_old = [ev(t0, x0) for ev in events]
     k_out = 0
@@ -472,12 +518,19 @@ def _integrate(
         opts["budget"][0] -= 1
         msg = solver.step()
         if solver.status == "failed":
-            y = solver.y.copy()
-            return _Stop("integration_failed", solver.t, y, str(msg)), solver.t, y, None
+            y = np.array(solver.y, dtype=float)
+            if monitor.recent(y.size) and monitor.bad_x is not None:
+                stop = _Stop(monitor.bad_status, monitor.bad_t, monitor.bad_x, monitor.bad_what,
+                             solver.t, y)
+            else:
+                stop = _Stop("integration_failed", solver.t, y, str(msg))
+            return stop, solver.t, y, None
         t_old, t_new = solver.t_old, solver.t
         y_new = solver.y
         if not np.all(np.isfinite(y_new)):
-            raise _NonFinite(t_new, y_new.copy(), "the integrated state")
+            stop = _Stop("nan", t_new, np.array(y_new, dtype=float), "the integrated state",
+                         t_old, None)
+            return stop, t_old, y_new, None
         sol = solver.dense_output()
         g_new = [ev(t_new, y_new) for ev in events]
         t_stop, which = None, -1
@@ -548,7 +601,7 @@ def simulate(
     atol: float = 1e-11,
     max_step: float = np.inf,
     det_threshold: float = 1e-3,
-    max_state_norm: float = 1e3,
+    max_state_norm: float = 1e4,
     max_steps: int | None = 1_000_000,
     record_dissipation: bool = False,
     progress: Callable[[float, float], None] | None = None,
@@ -636,9 +689,10 @@ def simulate(
         max_step: largest step [s].
         det_threshold: relative level of :math:`\\det K` that stops the run (see above).
         max_state_norm: bound on :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` [m], [rad],
-            [m/s], [rad/s] that stops the run as diverged. The default 1e3 is far beyond the
-            motion of a regulated robot, and low enough to stop a runaway (e.g. a pendulum
-            spun up by destabilising gains) before it makes the integrator crawl.
+            [m/s], [rad/s] that stops the run as diverged. The default 1e4 is beyond the
+            motion of a regulated robot (a reaction wheel may legitimately spin at 1e3
+            rad/s); a lower bound stops a runaway sooner, before it makes the integrator
+            crawl.
         max_steps: budget of integrator steps for the whole run (``None``: unlimited);
             exhausting it stops the run as ``"integration_failed"``.
         record_dissipation: also integrate :math:`\\int_0^t |y_d|^2_{K_P}\\,ds` as an extra
@@ -787,8 +841,9 @@ def simulate(
     i_w = i_z2 + (m if use_z2_state else 0)
     dim = i_w + (1 if record_dissipation else 0)
 
-    nfev = 0
+    monitor = _Monitor()
     cur = {"ctrl": ctrl, "tau": np.zeros(m)}
+    nan_m = np.full(m, np.nan)
     gen = np.zeros(n)
 
     def fdyn(q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -806,10 +861,14 @@ def simulate(
             else:
                 tau = c.torque(q, v, zz1, zz2) if zz2 is not None else c.torque(q, v, zz1)
         except GainError as exc:
-            raise _NonFinite(t, x.copy(), str(exc), "singular_gain") from exc
+            monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
+            return nan_m
+        except np.linalg.LinAlgError as exc:
+            monitor.flag(t, x, f"the controller's torque ({exc})")
+            return nan_m
         tau = np.asarray(tau, dtype=float)
         if not np.all(np.isfinite(tau)):
-            raise _NonFinite(t, x.copy(), f"the controller's torque ({_fmt(tau)})")
+            monitor.flag(t, x, f"the controller's torque ({_fmt(tau)})")
         return tau
 
     def controls(t: float, x: np.ndarray) -> tuple[Any, ...]:
@@ -820,12 +879,18 @@ def simulate(
         return torque(c, t, x, zz1, zz2), zz1, zz2
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
-        nonlocal nfev
-        nfev += 1
+        monitor.nfev += 1
         q, v = x[:n], x[n:2 * n]
         out = np.empty(dim)
+        if not np.all(np.isfinite(x)):
+            monitor.flag_trial_state(t, x, dim)
+            out.fill(np.nan)
+            return out
         if T == 0.0:
             tau, zz1, zz2 = controls(t, x)
+            if not np.all(np.isfinite(tau)):
+                out.fill(np.nan)
+                return out
         else:
             tau = cur["tau"]
         qdd = fdyn(q, v, tau)
@@ -847,7 +912,7 @@ def simulate(
                 yd = cur["ctrl"].y_d(q, v)
             out[i_w] = yd @ W @ yd
         if not np.all(np.isfinite(out)):
-            raise _NonFinite(t, x.copy(), "the closed-loop vector field (forward dynamics)")
+            monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
         return out
 
     def det_event(t: float, x: np.ndarray) -> float:
@@ -908,6 +973,9 @@ def simulate(
     b_filter = float(ctrl.filter_b) if filtered else np.nan
 
     seg = 0
+    # Trial points of a rejected step may overflow; that is handled above, not warned about.
+    errstate = np.errstate(over="ignore", invalid="ignore", divide="ignore")
+    errstate.__enter__()
     try:
         for seg in range(len(controllers)):
             ta, tb = bounds[seg], bounds[seg + 1]
@@ -929,7 +997,7 @@ def simulate(
                     record(tt, xx, seg, None, None, None)
 
                 stop, _, x, step = _integrate(
-                    rhs, ta, x, tb, inner, events, opts, step, report, emit
+                    rhs, ta, x, tb, inner, events, opts, step, report, emit, monitor
                 )
                 if stop is not None:
                     break
@@ -961,7 +1029,10 @@ def simulate(
                         if y_prev is not None:
                             a = 0.5 * b_filter * T
                             held_z2 = ((1 - a) * held_z2 + a * (y_prev + y_k)) / (1 + a)
-                    cur["tau"] = torque(c, te, x, held_z1, held_z2)
+                    tau_k = torque(c, te, x, held_z1, held_z2)
+                    if not np.all(np.isfinite(tau_k)):
+                        raise _NonFinite(te, x.copy(), monitor.bad_what, monitor.bad_status)
+                    cur["tau"] = tau_k
                     y_prev = y_k
                 if j == 0:
                     record(ta, x, seg, held_z1, held_z2, cur["tau"])
@@ -969,7 +1040,7 @@ def simulate(
                     record(te, x, seg, held_z1, held_z2, cur["tau"])
                 stop, _, x, step = _integrate(
                     rhs, te, x, tn, inner[(inner > te) & (inner < tn)], events, opts, step,
-                    report, emit_held,
+                    report, emit_held, monitor,
                 )
                 if stop is not None:
                     break
@@ -978,6 +1049,8 @@ def simulate(
             record(tb, x, seg, held_z1, held_z2, cur["tau"])
     except _NonFinite as exc:
         stop = _Stop(exc.status, exc.t, exc.x, exc.what)
+    finally:
+        errstate.__exit__(None, None, None)
     wall = time.perf_counter() - wall0
 
     status, message = "success", f"reached t_final = {t_final:g} s"
@@ -988,7 +1061,7 @@ def simulate(
         if status == "singular_gain":
             d = float(cur["ctrl"].det_gain(qs_))
             message = (
-                f"det K(q_u) fell to {d:.4g}, {abs(d) / scale0:.3g} of its initial value "
+                f"det K(q_u) reached {d:.4g}, {abs(d) / scale0:.3g} of its initial value "
                 f"{det0:.4g} (threshold {det_threshold:g}), {where}: the control law (eq. bark) "
                 "becomes singular (A5 fails along the motion)"
             )
@@ -1000,17 +1073,23 @@ def simulate(
             message = f"{stop.detail} became NaN or inf {where}"
         else:
             message = f"the integrator ({method}) failed: {stop.detail} {where}"
-        if stop.x is not None and np.all(np.isfinite(stop.x[: 2 * n])):
-            if not rec_t or stop.t > rec_t[-1]:
+        if stop.t_ok is not None:
+            message += (
+                f" (a trial point of the integrator; the trajectory ends at the last accepted "
+                f"step, t = {stop.t_ok:.6g} s)"
+            )
+        t_last, x_last = (stop.t, stop.x) if stop.t_ok is None else (stop.t_ok, stop.x_ok)
+        if x_last is not None and np.all(np.isfinite(x_last[: 2 * n])):
+            if not rec_t or t_last > rec_t[-1]:
                 if T == 0.0:
-                    record(stop.t, stop.x, seg, None, None, None)
+                    record(t_last, x_last, seg, None, None, None)
                 else:
-                    record(stop.t, stop.x, seg, held_z1, held_z2, cur["tau"])
+                    record(t_last, x_last, seg, held_z1, held_z2, cur["tau"])
 
     return _assemble(
         robot, controllers, rec_t, rec_x, rec_z1, rec_z2 if filtered else None, rec_tau,
         rec_seg, rec_w if record_dissipation else None, status, message,
-        tuple(ts for ts, _ in schedule), control_period, form, nfev, wall, names,
+        tuple(ts for ts, _ in schedule), control_period, form, monitor.nfev, wall, names,
     )
 
 
