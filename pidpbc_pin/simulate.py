@@ -24,7 +24,9 @@ from __future__ import annotations
 import csv
 import math
 import os
+import sys
 import time
+import types
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -824,11 +826,15 @@ def simulate(
     det0 = float(ctrl.det_gain(q0))
     # The filtered derivative (eq. appdif) never inverts K(q_u): no singularity to watch.
     watch_det = det_threshold > 0 and not filtered
-    if not filtered and (not math.isfinite(det0) or det0 == 0.0):
-        raise SimulationError(
-            f"det K(q_u) = {det0:.3g} at the initial configuration q0 = {_fmt(q0)}: the control "
-            "law (eq. bark) is singular there (A5 fails); change the gains or q0"
-        )
+    if not filtered:
+        try:
+            ctrl.torque(q0, v0, z1)
+        except GainError as exc:
+            raise SimulationError(
+                f"det K(q_u) = {det0:.3g} at the initial configuration q0 = {_fmt(q0)}: the "
+                f"control law (eq. bark) is singular there (A5 fails); change the gains or q0 "
+                f"({exc})"
+            ) from exc
     sign0 = math.copysign(1.0, det0)
     scale0 = abs(det0) if (math.isfinite(det0) and det0 != 0.0) else 1.0
     W = _weight(ctrl.gains.KP, m)
@@ -850,33 +856,27 @@ def simulate(
         gen[s:] = tau
         return robot._forward_dynamics(q, v, gen)
 
-    def torque(c: Any, t: float, x: np.ndarray, zz1: np.ndarray, zz2: np.ndarray | None
-               ) -> np.ndarray:
+    def control(c: Any, t: float, x: np.ndarray, zz1: np.ndarray, zz2: np.ndarray | None
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(tau, y_d or None); NaN torque, flagged in the monitor, where it is undefined."""
         q, v = x[:n], x[n:2 * n]
+        yd = None
         try:
-            # PIDPBC._torque is torque() without re-validating the integrator's own arrays.
-            fast = getattr(c, "_torque", None)
-            if fast is not None:
-                tau = fast(q, v, zz1, zz2)
+            evaluate = getattr(c, "evaluate", None)
+            if evaluate is not None:  # tau and y_d in one pass over the dynamics
+                tau, yd, _ = evaluate(q, v, zz1, zz2)
             else:
                 tau = c.torque(q, v, zz1, zz2) if zz2 is not None else c.torque(q, v, zz1)
         except GainError as exc:
             monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
-            return nan_m
+            return nan_m, None
         except np.linalg.LinAlgError as exc:
             monitor.flag(t, x, f"the controller's torque ({exc})")
-            return nan_m
+            return nan_m, None
         tau = np.asarray(tau, dtype=float)
         if not np.all(np.isfinite(tau)):
             monitor.flag(t, x, f"the controller's torque ({_fmt(tau)})")
-        return tau
-
-    def controls(t: float, x: np.ndarray) -> tuple[Any, ...]:
-        c = cur["ctrl"]
-        q = x[:n]
-        zz1 = x[i_z1:i_z1 + m] if use_z1_state else np.asarray(c.integrator_from_q(q))
-        zz2 = x[i_z2:i_z2 + m] if use_z2_state else None
-        return torque(c, t, x, zz1, zz2), zz1, zz2
+        return tau, yd
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
         monitor.nfev += 1
@@ -886,30 +886,33 @@ def simulate(
             monitor.flag_trial_state(t, x, dim)
             out.fill(np.nan)
             return out
+        c = cur["ctrl"]
+        yd = None
+        zz1 = zz2 = None
         if T == 0.0:
-            tau, zz1, zz2 = controls(t, x)
+            zz1 = x[i_z1:i_z1 + m] if use_z1_state else np.asarray(c.integrator_from_q(q))
+            zz2 = x[i_z2:i_z2 + m] if use_z2_state else None
+            tau, yd = control(c, t, x, zz1, zz2)
             if not np.all(np.isfinite(tau)):
                 out.fill(np.nan)
                 return out
         else:
             tau = cur["tau"]
-        qdd = fdyn(q, v, tau)
         out[:n] = v
-        out[n:2 * n] = qdd
-        yd = None
+        out[n:2 * n] = fdyn(q, v, tau)
         if use_z1_state or use_z2_state:
-            c = cur["ctrl"]
-            dz1, dz2 = c.controller_rates(q, v, zz1, zz2) if use_z2_state else (
-                c.controller_rates(q, v, zz1)
-            )
-            yd = dz1
+            if yd is None or (use_z2_state and not hasattr(c, "filter_b")):
+                dz1, dz2 = c.controller_rates(q, v, zz1, zz2)
+                yd = dz1
+            else:
+                dz2 = c.filter_b * (yd - zz2) if use_z2_state else None
             if use_z1_state:
-                out[i_z1:i_z1 + m] = dz1
+                out[i_z1:i_z1 + m] = yd
             if use_z2_state:
                 out[i_z2:i_z2 + m] = dz2
         if record_dissipation:
             if yd is None:
-                yd = cur["ctrl"].y_d(q, v)
+                yd = c.y_d(q, v)
             out[i_w] = yd @ W @ yd
         if not np.all(np.isfinite(out)):
             monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
@@ -1005,8 +1008,20 @@ def simulate(
                 continue
             # sampled data: controller ticks at k T inside [ta, tb)
             tol = 1e-9 * T
+
+            def snap(tk: float, ta: float = ta, tol: float = tol) -> float:
+                # k T in floating point (3 * 0.05 = 0.15000000000000002) is snapped to a
+                # set-point change or output time it is meant to coincide with
+                if abs(tk - ta) <= tol:
+                    return ta
+                j = int(np.searchsorted(grid, tk))
+                for cand in grid[max(j - 1, 0):j + 1]:
+                    if abs(cand - tk) <= tol:
+                        return float(cand)
+                return tk
+
             ticks = [k * T for k in range(math.ceil((ta - tol) / T), math.floor(tb / T) + 1)]
-            ticks = [tk for tk in ticks if ta - tol <= tk < tb - tol]
+            ticks = [snap(tk) for tk in ticks if ta - tol <= tk < tb - tol]
             tick_set = set(ticks)
             edges = sorted(set([ta] + ticks))
 
@@ -1029,7 +1044,7 @@ def simulate(
                         if y_prev is not None:
                             a = 0.5 * b_filter * T
                             held_z2 = ((1 - a) * held_z2 + a * (y_prev + y_k)) / (1 + a)
-                    tau_k = torque(c, te, x, held_z1, held_z2)
+                    tau_k, _ = control(c, te, x, held_z1, held_z2)
                     if not np.all(np.isfinite(tau_k)):
                         raise _NonFinite(te, x.copy(), monitor.bad_what, monitor.bad_status)
                     cur["tau"] = tau_k
@@ -1157,3 +1172,19 @@ def _assemble(
         control_period=control_period, form=form, nfev=nfev, wall_time=wall,
         controller=controllers[0],
     )
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable as :func:`simulate`.
+
+    The package exports the function ``pidpbc_pin.simulate`` lazily, but importing this
+    submodule (``from pidpbc_pin.simulate import Trajectory``) binds the name
+    ``pidpbc_pin.simulate`` to the module instead; making the module callable keeps
+    ``pp.simulate(ctrl, q0, ...)`` working either way.
+    """
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Trajectory:
+        return simulate(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
