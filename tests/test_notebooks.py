@@ -1,0 +1,226 @@
+"""The tutorial notebooks: stored clean, executed end to end, and their results checked.
+
+Each notebook asserts its own key facts (a broken library fails the notebook); here the
+stored files are checked for outputs, every notebook is executed with the ``python3`` kernel
+(the venv's, installed by ``make``), and the JSON line printed by each notebook's cell tagged
+``summary`` is read back and checked against the paper's claims and the measured facts.
+Outputs go to a temporary directory through ``PIDPBC_NOTEBOOK_OUT``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat")
+nbclient = pytest.importorskip("nbclient")
+
+NOTEBOOK_DIR = Path(__file__).resolve().parents[1] / "notebooks"
+NAMES = (
+    "01_quickstart",
+    "02_inclined_cart_pendulum",
+    "03_your_urdf",
+    "04_overhead_crane",
+    "05_linear_systems",
+)
+#: Seconds a single cell may take before the run is declared hung.
+CELL_TIMEOUT = 300
+#: Regulation error [rad or m] the Sec. 6.2 runs with the paper's gains reach at t = 10 s.
+TOL_PAPER_FINAL = 1e-4
+
+
+def _read(name: str) -> Any:
+    return nbformat.read(NOTEBOOK_DIR / f"{name}.ipynb", as_version=4)
+
+
+def _kernel_available() -> bool:
+    from jupyter_client.kernelspec import KernelSpecManager, NoSuchKernel
+
+    try:
+        KernelSpecManager().get_kernel_spec("python3")
+    except NoSuchKernel:
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------------- stored files
+def test_the_documented_notebooks_are_there():
+    stored = sorted(p.stem for p in NOTEBOOK_DIR.glob("*.ipynb"))
+    assert stored == sorted(NAMES)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_stored_notebook_is_valid_and_has_no_outputs(name):
+    nb = _read(name)
+    nbformat.validate(nb)
+    assert nb.metadata["kernelspec"]["name"] == "python3", name
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert code, name
+    for i, cell in enumerate(code):
+        assert cell.outputs == [], f"{name}: code cell {i} has stored outputs"
+        assert cell.execution_count is None, f"{name}: code cell {i} has an execution count"
+    assert sum(c.cell_type == "markdown" for c in nb.cells) >= len(code) // 2, (
+        f"{name}: a tutorial needs prose between its code cells"
+    )
+    summary = [c for c in code if "summary" in c.metadata.get("tags", [])]
+    assert len(summary) == 1, f"{name}: expected one code cell tagged 'summary'"
+    text = "\n".join(c.source for c in nb.cells)
+    assert "/work/" not in text and "/home/" not in text and "/tmp/" not in text, (
+        f"{name}: absolute paths"
+    )
+
+
+# ---------------------------------------------------------------------------- execution
+@pytest.fixture(scope="module")
+def executed(tmp_path_factory) -> Callable[[str], tuple[Any, Path]]:
+    """Each notebook executed once (lazily), with outputs under a temporary directory."""
+    if not _kernel_available():
+        pytest.skip("no Jupyter kernel named 'python3' (make installs it into the venv)")
+    out = tmp_path_factory.mktemp("notebook_out")
+    cache: dict[str, Any] = {}
+
+    def run(name: str) -> tuple[Any, Path]:
+        if name not in cache:
+            nb = _read(name)
+            client = nbclient.NotebookClient(
+                nb,
+                timeout=CELL_TIMEOUT,
+                kernel_name="python3",
+                resources={"metadata": {"path": str(NOTEBOOK_DIR)}},
+            )
+            mp = pytest.MonkeyPatch()
+            mp.setenv("PIDPBC_NOTEBOOK_OUT", str(out))
+            try:
+                client.execute()
+            finally:
+                mp.undo()
+            cache[name] = (nb, out / name)
+        return cache[name]
+
+    return run
+
+
+def _streams(nb: Any, stream: str) -> str:
+    return "".join(
+        o.text
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if o.output_type == "stream" and o.name == stream
+    )
+
+
+def _summary(nb: Any) -> dict[str, Any]:
+    cell = next(c for c in nb.cells if "summary" in c.metadata.get("tags", []))
+    text = "".join(o.text for o in cell.outputs if o.output_type == "stream")
+    return json.loads(text.strip().splitlines()[-1])
+
+
+def _mime_count(nb: Any, mime: str) -> int:
+    return sum(
+        mime in o.get("data", {})
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if o.output_type in ("display_data", "execute_result")
+    )
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_executes_without_errors_or_warnings(executed, name):
+    nb, out = executed(name)
+    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
+              if o.output_type == "error"]
+    assert not errors, f"{name}: {errors}"
+    stderr = _streams(nb, "stderr")
+    assert "Warning" not in stderr and "Traceback" not in stderr, f"{name}: {stderr}"
+    assert _mime_count(nb, "image/png") >= 1, f"{name}: no figure was shown"
+    assert out.is_dir() and any(out.glob("*.png")), f"{name}: wrote no figure to {out}"
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_quickstart_results(executed):
+    nb, out = executed("01_quickstart")
+    s = _summary(nb)
+    assert s["in_class"] and s["lyapunov_stable"] and s["status"] == "success"
+    assert s["final_error"] < TOL_PAPER_FINAL
+    assert all(0.0 < t < 5.0 for t in s["settling_times"]), s["settling_times"]
+    assert s["wheel_final_error"] < TOL_PAPER_FINAL
+    assert {"trajectory.png", "cart_pendulum_incline.html"} <= set(s["files"])
+    # the report renders as a table, and the animation is shown without a server
+    html = [o["data"]["text/html"] for c in nb.cells if c.cell_type == "code" for o in c.outputs
+            if "text/html" in o.get("data", {})]
+    assert any("<table>" in h and "A6" in h for h in html)
+    assert any("<iframe srcdoc=" in h for h in html)
+    page = (out / "cart_pendulum_incline.html").read_text(encoding="utf-8")
+    assert "<script" in page and len(page) > 100_000, "the page inlines MeshCat's viewer"
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_sec62_notebook_results(executed):
+    nb, out = executed("02_inclined_cart_pendulum")
+    s = _summary(nb)
+    assert max(s["variants_final_error"]) < TOL_PAPER_FINAL
+    # z1(0) of eq. z10 without the shift: the cart rests k_e |s_a| / (K_I k_a) off
+    s_a = -(0.44 + 0.14) * 9.81 * math.sin(math.radians(20.0))
+    assert s["unshifted_offset"] == pytest.approx(-5.0 * s_a / (2.0 * 50.0), abs=1e-3)
+    assert [len(s["sweeps"][k]) for k in ("ka", "ku", "ke")] == [4, 3, 3]
+    for name, rows in s["sweeps"].items():
+        for label, ts1, ts2, err in rows:
+            assert math.isfinite(ts1) and math.isfinite(ts2), (name, label)
+            assert err < 5e-3, (name, label, err)
+    # the zeros of the correct K(q_u): -21.25 deg and 61.25 deg
+    assert s["K_zeros_deg"] == pytest.approx([-21.25, 61.25], abs=0.01)
+    assert {"sweep_ka.png", "sweep_ku.png", "sweep_ke.png", "K_typo.png"} <= {
+        p.name for p in out.iterdir()
+    }
+    assert "docs/paper-notes.md" in "".join(c.source for c in nb.cells)
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_your_urdf_notebook_results(executed):
+    nb, _ = executed("03_your_urdf")
+    s = _summary(nb)
+    assert s["in_class"] and s["final_error"] < 1e-4
+    assert "A3" in s["furuta_failed"]
+    assert {"A3", "A4"} <= set(s["joint1_failed"])
+    assert "A2" in s["joint2_failed"]
+    stdout = _streams(nb, "stdout")
+    assert "ActuationError: unknown actuated joint 'cart_slide'; valid joints are:" in stdout
+    assert "NotInClassError: assumption A3 fails" in stdout
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_overhead_crane_notebook_results(executed):
+    nb, _ = executed("04_overhead_crane")
+    s = _summary(nb)
+    tuned, guess = s["rows"]["tuned"], s["rows"]["first guess"]
+    assert tuned["final_error"] < 1e-3 and tuned["settling_1cm"] < 10.0
+    assert tuned["max_sway_deg"] < guess["max_sway_deg"]
+    assert tuned["final_sway_deg"] < guess["final_sway_deg"]
+    assert s["slowest"]["tuned"] < s["slowest"]["first guess"] < 0.0
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_linear_systems_notebook_results(executed):
+    nb, _ = executed("05_linear_systems")
+    s = _summary(nb)
+    growth = s.pop("growth")
+    assert growth["stable"] < 0.1 and growth["unstable"] > 5.0
+    for label, r in s.items():
+        assert r["eig_vs_roots"] < 1e-6, label
+        assert r["eig_vs_printed"] > 1e-2, label
+        assert r["hurwitz"] == (r["max_re"] < 0), label
+    assert s["stable"]["hurwitz"] and not s["unstable"]["hurwitz"]
