@@ -192,7 +192,12 @@ def test_prop5_converges_where_A7_fails(robot):
     """Fig. 12 gains (k_u = -450), q* = 0 from q(0) = (20 deg, -0.6 m): A7 fails on the
     pendulum's whole circle (M_d indefinite for q_u outside about (-18, 58) deg), while A5
     and A9 hold where the trajectory moves, and the bounded trajectory converges to q*
-    (Prop. 5)."""
+    (Prop. 5, which does not ask for A7).
+
+    A7 cannot fail *inside* a connected domain where A5 holds unless M_d(q*) itself is
+    indefinite (test_det_M_d_is_a_positive_multiple_of_det_K), and then U = H_d, which never
+    increases, is below H_d(q*, 0) arbitrarily near the equilibrium: no neighbourhood
+    converges. So a Prop. 5 run that converges can only leave A7 where it does not go."""
     gains = PAPER_GAINS.replace(ku=-450.0)
     c = pp.PIDPBC(robot, gains, np.zeros(2))
     tr = pp.simulate(c, Q0, t_final=10.0, n_out=201)
