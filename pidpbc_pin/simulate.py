@@ -250,7 +250,7 @@ class Trajectory:
         Each keeps absolute times; its first sample is the right limit at the change.
         """
         cuts = [0] + [int(i) + 1 for i in np.flatnonzero(np.diff(self.t) == 0.0)] + [len(self)]
-        return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
+        return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
     def _slice(self, sl: slice) -> Trajectory:
         kw = {}
@@ -536,13 +536,13 @@ def _integrate(
         sol = solver.dense_output()
         g_new = [ev(t_new, y_new) for ev in events]
         t_stop, which = None, -1
-        for i, (ga, gb) in enumerate(zip(g_old, g_new)):
+        for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
             if ga > 0 and gb <= 0:
                 ev = events[i]
                 if gb == 0:
                     root = t_new
                 else:
-                    root = brentq(lambda tt, ev=ev: ev(tt, sol(tt)), t_old, t_new,
+                    root = brentq(lambda tt, ev=ev, sol=sol: ev(tt, sol(tt)), t_old, t_new,
                                   xtol=4 * _EPS, rtol=4 * _EPS)
                 if t_stop is None or root < t_stop:
                     t_stop, which = root, i
@@ -971,101 +971,99 @@ def simulate(
     wall0 = time.perf_counter()
     step: float | None = None
     # sampled-data controller memory
-    held_z1, held_z2 = z1.copy(), (None if z2 is None else z2.copy())
+    held: dict[str, Any] = {"z1": z1.copy(), "z2": None if z2 is None else z2.copy()}
     y_prev: np.ndarray | None = None
     b_filter = float(ctrl.filter_b) if filtered else np.nan
 
     seg = 0
     # Trial points of a rejected step may overflow; that is handled above, not warned about.
-    errstate = np.errstate(over="ignore", invalid="ignore", divide="ignore")
-    errstate.__enter__()
-    try:
-        for seg in range(len(controllers)):
-            ta, tb = bounds[seg], bounds[seg + 1]
-            cur["ctrl"] = controllers[seg]
-            if seg > 0:
-                # The left limit at ta was recorded as the end of the previous segment.
-                jump = np.asarray(
-                    controllers[seg - 1].integrator_jump(controllers[seg].q_star), dtype=float
-                )
-                if use_z1_state:
-                    x[i_z1:i_z1 + m] += jump
-                elif T > 0 and form == "integrator":
-                    held_z1 = held_z1 + jump
-            inner = grid[(grid > ta) & (grid < tb)]
-            if T == 0.0:
-                record(ta, x, seg, None, None, None)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        try:
+            for seg in range(len(controllers)):
+                ta, tb = bounds[seg], bounds[seg + 1]
+                cur["ctrl"] = controllers[seg]
+                if seg > 0:
+                    # The left limit at ta was recorded as the end of the previous segment.
+                    jump = np.asarray(
+                        controllers[seg - 1].integrator_jump(controllers[seg].q_star), dtype=float
+                    )
+                    if use_z1_state:
+                        x[i_z1:i_z1 + m] += jump
+                    elif T > 0 and form == "integrator":
+                        held["z1"] = held["z1"] + jump
+                inner = grid[(grid > ta) & (grid < tb)]
+                if T == 0.0:
+                    record(ta, x, seg, None, None, None)
 
-                def emit(tt: float, xx: np.ndarray, seg: int = seg) -> None:
-                    record(tt, xx, seg, None, None, None)
+                    def emit(tt: float, xx: np.ndarray, seg: int = seg) -> None:
+                        record(tt, xx, seg, None, None, None)
 
-                stop, _, x, step = _integrate(
-                    rhs, ta, x, tb, inner, events, opts, step, report, emit, monitor
-                )
+                    stop, _, x, step = _integrate(
+                        rhs, ta, x, tb, inner, events, opts, step, report, emit, monitor
+                    )
+                    if stop is not None:
+                        break
+                    record(tb, x, seg, None, None, None)
+                    continue
+                # sampled data: controller ticks at k T inside [ta, tb)
+                tol = 1e-9 * T
+
+                def snap(tk: float, ta: float = ta, tol: float = tol) -> float:
+                    # k T in floating point (3 * 0.05 = 0.15000000000000002) is snapped to a
+                    # set-point change or output time it is meant to coincide with
+                    if abs(tk - ta) <= tol:
+                        return ta
+                    j = int(np.searchsorted(grid, tk))
+                    for cand in grid[max(j - 1, 0):j + 1]:
+                        if abs(cand - tk) <= tol:
+                            return float(cand)
+                    return tk
+
+                ticks = [k * T for k in range(math.ceil((ta - tol) / T), math.floor(tb / T) + 1)]
+                ticks = [snap(tk) for tk in ticks if ta - tol <= tk < tb - tol]
+                tick_set = set(ticks)
+                edges = sorted(set([ta] + ticks))
+
+                def emit_held(tt: float, xx: np.ndarray, seg: int = seg) -> None:
+                    record(tt, xx, seg, held["z1"], held["z2"], cur["tau"])
+
+                for j, te in enumerate(edges):
+                    tn = edges[j + 1] if j + 1 < len(edges) else tb
+                    if te in tick_set:
+                        q, v = x[:n], x[n:2 * n]
+                        c = controllers[seg]
+                        y_k = np.asarray(c.y_d(q, v), dtype=float)
+                        if form == "integrator":
+                            if y_prev is not None:
+                                held["z1"] = held["z1"] + 0.5 * T * (y_prev + y_k)
+                        else:
+                            held["z1"] = np.asarray(c.integrator_from_q(q), dtype=float)
+                        if filtered:
+                            assert held["z2"] is not None
+                            if y_prev is not None:
+                                a = 0.5 * b_filter * T
+                                z2_k = (1 - a) * held["z2"] + a * (y_prev + y_k)
+                                held["z2"] = z2_k / (1 + a)
+                        tau_k, _ = control(c, te, x, held["z1"], held["z2"])
+                        if not np.all(np.isfinite(tau_k)):
+                            raise _NonFinite(te, x.copy(), monitor.bad_what, monitor.bad_status)
+                        cur["tau"] = tau_k
+                        y_prev = y_k
+                    if j == 0:
+                        record(ta, x, seg, held["z1"], held["z2"], cur["tau"])
+                    elif te in grid_set:
+                        record(te, x, seg, held["z1"], held["z2"], cur["tau"])
+                    stop, _, x, step = _integrate(
+                        rhs, te, x, tn, inner[(inner > te) & (inner < tn)], events, opts, step,
+                        report, emit_held, monitor,
+                    )
+                    if stop is not None:
+                        break
                 if stop is not None:
                     break
-                record(tb, x, seg, None, None, None)
-                continue
-            # sampled data: controller ticks at k T inside [ta, tb)
-            tol = 1e-9 * T
-
-            def snap(tk: float, ta: float = ta, tol: float = tol) -> float:
-                # k T in floating point (3 * 0.05 = 0.15000000000000002) is snapped to a
-                # set-point change or output time it is meant to coincide with
-                if abs(tk - ta) <= tol:
-                    return ta
-                j = int(np.searchsorted(grid, tk))
-                for cand in grid[max(j - 1, 0):j + 1]:
-                    if abs(cand - tk) <= tol:
-                        return float(cand)
-                return tk
-
-            ticks = [k * T for k in range(math.ceil((ta - tol) / T), math.floor(tb / T) + 1)]
-            ticks = [snap(tk) for tk in ticks if ta - tol <= tk < tb - tol]
-            tick_set = set(ticks)
-            edges = sorted(set([ta] + ticks))
-
-            def emit_held(tt: float, xx: np.ndarray, seg: int = seg) -> None:
-                record(tt, xx, seg, held_z1, held_z2, cur["tau"])
-
-            for j, te in enumerate(edges):
-                tn = edges[j + 1] if j + 1 < len(edges) else tb
-                if te in tick_set:
-                    q, v = x[:n], x[n:2 * n]
-                    c = controllers[seg]
-                    y_k = np.asarray(c.y_d(q, v), dtype=float)
-                    if form == "integrator":
-                        if y_prev is not None:
-                            held_z1 = held_z1 + 0.5 * T * (y_prev + y_k)
-                    else:
-                        held_z1 = np.asarray(c.integrator_from_q(q), dtype=float)
-                    if filtered:
-                        assert held_z2 is not None
-                        if y_prev is not None:
-                            a = 0.5 * b_filter * T
-                            held_z2 = ((1 - a) * held_z2 + a * (y_prev + y_k)) / (1 + a)
-                    tau_k, _ = control(c, te, x, held_z1, held_z2)
-                    if not np.all(np.isfinite(tau_k)):
-                        raise _NonFinite(te, x.copy(), monitor.bad_what, monitor.bad_status)
-                    cur["tau"] = tau_k
-                    y_prev = y_k
-                if j == 0:
-                    record(ta, x, seg, held_z1, held_z2, cur["tau"])
-                elif te in grid_set:
-                    record(te, x, seg, held_z1, held_z2, cur["tau"])
-                stop, _, x, step = _integrate(
-                    rhs, te, x, tn, inner[(inner > te) & (inner < tn)], events, opts, step,
-                    report, emit_held, monitor,
-                )
-                if stop is not None:
-                    break
-            if stop is not None:
-                break
-            record(tb, x, seg, held_z1, held_z2, cur["tau"])
-    except _NonFinite as exc:
-        stop = _Stop(exc.status, exc.t, exc.x, exc.what)
-    finally:
-        errstate.__exit__(None, None, None)
+                record(tb, x, seg, held["z1"], held["z2"], cur["tau"])
+        except _NonFinite as exc:
+            stop = _Stop(exc.status, exc.t, exc.x, exc.what)
     wall = time.perf_counter() - wall0
 
     status, message = "success", f"reached t_final = {t_final:g} s"
@@ -1099,7 +1097,7 @@ def simulate(
                 if T == 0.0:
                     record(t_last, x_last, seg, None, None, None)
                 else:
-                    record(t_last, x_last, seg, held_z1, held_z2, cur["tau"])
+                    record(t_last, x_last, seg, held["z1"], held["z2"], cur["tau"])
 
     return _assemble(
         robot, controllers, rec_t, rec_x, rec_z1, rec_z2 if filtered else None, rec_tau,

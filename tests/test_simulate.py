@@ -22,6 +22,8 @@ from pidpbc_pin.simulate import Trajectory
 
 PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 Q0 = np.array([math.radians(20.0), -0.6])  # (pendulum [rad], cart [m]), Sec. 6.2
+#: gains for the overhead crane that pass check_gains (A5, A7) on its default domain
+CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 
 #: |z1 - z1_static| along an integrated run (rtol = 1e-9 on states of size ~30).
 TOL_Z1_DRIFT = 1e-7
@@ -132,6 +134,30 @@ def test_sampled_data_converges_to_the_continuous_loop(ctrl):
     ratios = [errs[1] / errs[0], errs[2] / errs[1]]
     assert all(0.4 <= r <= 0.6 for r in ratios), (errs, ratios)
     assert errs[-1] <= 2e-3, errs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["static form", "filtered derivative"])
+def test_sampled_data_converges_for_static_form_and_filter(robot, case):
+    """The static form samples z1 of eq. z11 at the ticks; the filtered derivative updates
+    z2 of eq. appdif by Tustin's rule: both converge to their continuous loops as O(T)."""
+    if case == "static form":
+        c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
+        q0, t_final, kw = Q0, 1.5, {"form": "static"}
+    else:
+        crane = pp.load_model("overhead_crane")
+        c = pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4), derivative="filtered",
+                      derivative_filter=(30.0, 30.0))
+        q0, t_final, kw = np.array([0.3, -0.2, -0.5, 0.4]), 2.0, {}
+    t_eval = np.linspace(0.0, t_final, 16)
+    ref = pp.simulate(c, q0, t_final=t_final, t_eval=t_eval, **kw)
+    errs = []
+    for T in (2e-3, 1e-3):
+        tr = pp.simulate(c, q0, t_final=t_final, t_eval=t_eval, control_period=T, **kw)
+        assert tr.success, tr.message
+        errs.append(float(np.abs(tr.q - ref.q).max()))
+    assert 0.4 <= errs[1] / errs[0] <= 0.6, (case, errs)
+    assert errs[1] <= 2e-3, (case, errs)
 
 
 def test_sampled_data_holds_the_torque_between_ticks(ctrl):
@@ -448,9 +474,6 @@ def test_recorded_signals_are_consistent(ctrl, run_change):
     assert tr.controller is ctrl and tr.robot_name == "cart_pendulum_incline"
     assert tr.real_time_factor > 0
     assert "cart_pendulum_incline" in repr(tr)
-
-
-CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 
 
 @pytest.mark.slow
