@@ -9,12 +9,15 @@
 
 ``URDF`` is a path to a ``.urdf`` file or the name of a bundled model
 (``pidpbc check cart_pendulum_incline``). Exit codes: 0 success (``check``: in class),
-1 not in class / simulation did not succeed, 2 bad input (the error's message, no traceback).
+1 not in class (``check``'s verdict, or a robot that ``simulate`` cannot control because it
+fails an assumption) / simulation did not succeed, 2 bad input (the error's message on
+stderr, no traceback).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
@@ -25,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import PidPbcError
+from .errors import NotInClassError, PidPbcError
 
 __all__ = ["main"]
 
@@ -44,12 +47,12 @@ class _Parser(argparse.ArgumentParser):
 
 # ---------------------------------------------------------------------------- helpers
 class _Progress:
-    """A one-line progress bar on stderr for long simulations (silent when not a TTY
-    unless forced)."""
+    """A one-line progress bar on stderr for long simulations (silent when stderr is not a
+    terminal, so that logs and pipes get no carriage-return noise)."""
 
     def __init__(self, label: str, enabled: bool) -> None:
         self.label = label
-        self.enabled = enabled
+        self.enabled = enabled and sys.stderr.isatty()
         self._last = -1
 
     def __call__(self, t: float, t_final: float) -> None:
@@ -72,7 +75,8 @@ def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
     from . import models
     from .robot import Robot
 
-    if urdf in models.bundled_models() and not os.path.exists(urdf):
+    bundled = models.bundled_models()
+    if urdf in bundled and not os.path.exists(urdf):
         robot = models.load_model(urdf)
         if actuated and tuple(actuated) != robot.actuated_joints:
             robot = Robot.from_urdf(
@@ -80,7 +84,23 @@ def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
                 name=robot.name,
             )
         return robot
+    if not os.path.isfile(urdf):
+        what = "a directory" if os.path.isdir(urdf) else "no such file"
+        raise _Usage(
+            f"URDF file not found: {urdf!r} ({what}); it is not the name of a bundled model "
+            "either: " + ", ".join(bundled)
+        )
     return Robot.from_urdf(urdf, actuated)
+
+
+def _output_dir(path: str) -> Path:
+    """Create the output directory before any work is done (bad input exits early)."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise _Usage(f"cannot create the output directory {path!r}: {exc.strerror}") from exc
+    return out
 
 
 def _parse_gains(text: str) -> Any:
@@ -149,7 +169,7 @@ def _summary(traj: Any) -> str:
     return (
         f"status {traj.status}; settling time (2 % of peak error, last set point) {ts:.3f} s; "
         "final error "
-        + ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err))
+        + ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err, strict=True))
     )
 
 
@@ -172,6 +192,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     robot = _load_robot(args.urdf, args.actuated)
     gains = _parse_gains(args.gains)
+    out = _output_dir(args.out)
     q_star = _vector(args.q_star, robot.n, "--q-star")
     q0 = _vector(args.q0, robot.n, "--q0", default=q_star)
     v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
@@ -190,7 +211,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         control_period=args.control_period,
         progress=_Progress("simulate", not args.quiet),
     )
-    files = _write_outputs(traj, Path(args.out), robot.name, not args.quiet)
+    files = _write_outputs(traj, out, robot.name, not args.quiet)
     print(f"{robot.name}: {_summary(traj)}")
     if traj.message:
         print(traj.message)
@@ -206,7 +227,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .models import load_model
     from .simulate import simulate
 
-    out = Path(args.out)
+    out = _output_dir(args.out)
     robot = load_model("cart_pendulum_incline")
     print("== Assumption report (Romero et al. 2018, A1-A4, A6, A8, A9)")
     print(check_assumptions(robot, samples=args.samples, seed=0))
@@ -224,7 +245,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                                   domain={"pendulum": (np.deg2rad(-20.0), np.deg2rad(50.0))})
             print()
             print(op)
-        label = "without cancellation of V_a (Prop. 4)" if not cancel else "with cancellation (Prop. 3)"
+        label = (
+            "without cancellation of V_a (Prop. 4)" if not cancel else "with cancellation (Prop. 3)"
+        )
         t0 = time.perf_counter()
         traj = simulate(ctrl, q0, None, t_final=10.0, setpoints=setpoints,
                         progress=_Progress(f"simulate {stem}", not args.quiet))
@@ -238,7 +261,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                 f"   segment {i + 1} (q_a* = {part.q_star[-1, robot.s]:+.2f} m, t in "
                 f"[{part.t[0]:.0f}, {part.t[-1]:.0f}] s): settling time (2 % of peak error) "
                 f"{ts:.3f} s; final error "
-                + ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err))
+                + ", ".join(
+                    f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err, strict=True)
+                )
             )
         if not traj.success:
             status = EXIT_NOT_IN_CLASS
@@ -298,7 +323,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
+    except NotInClassError as exc:
+        print(f"pidpbc: not in class: {exc}", file=sys.stderr)
+        return EXIT_NOT_IN_CLASS
     except PidPbcError as exc:
+        print(f"pidpbc: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        if isinstance(exc, BrokenPipeError):
+            # the reader of stdout went away (``pidpbc check ... | head``): stop quietly
+            # (exit status 1, as Python itself uses on a broken pipe: the output is incomplete)
+            with contextlib.suppress(OSError, ValueError):
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return EXIT_NOT_IN_CLASS
         print(f"pidpbc: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
