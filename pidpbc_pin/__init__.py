@@ -28,6 +28,11 @@ from .errors import (
 )
 from .robot import Robot, Spring
 
+# The submodule ``simulate`` shares its name with the function it exports: import it
+# eagerly so that the package attribute ``simulate`` is the function, whatever is
+# imported later (``from pidpbc_pin.simulate import Trajectory`` would otherwise rebind it).
+from .simulate import Trajectory, simulate
+
 __version__ = "0.1.0"
 
 # Public names defined in submodules that are imported on first use, so that
@@ -40,8 +45,6 @@ _LAZY = {
     "bundled_models": "models",
     "Gains": "controller",
     "PIDPBC": "controller",
-    "simulate": "simulate",
-    "Trajectory": "simulate",
 }
 
 __all__ = sorted(
@@ -55,8 +58,10 @@ __all__ = sorted(
         "Robot",
         "SimulationError",
         "Spring",
+        "Trajectory",
         "URDFError",
         "__version__",
+        "simulate",
         *_LAZY,
     ]
 )

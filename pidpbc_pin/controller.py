@@ -524,7 +524,7 @@ class PIDPBC:
 
     def with_setpoint(self, q_star: Any) -> PIDPBC:
         """The same controller for another equilibrium (validated; gains unchanged)."""
-        return PIDPBC(
+        return type(self)(
             self.robot,
             self.gains,
             q_star,
@@ -645,6 +645,12 @@ class PIDPBC:
           V_d(q) > V_d(q*) on every sample.
         * **Lemma 1**: sign(k_e) = sign(k_a) = sign(k_u) (eq. sigcon), which gives the
           passivity (L2-stability) argument of Sec. 3.
+        * **filter** (``derivative="filtered"`` only): with :math:`e = y_d - z_2`,
+          :math:`\\dot e = -(bI + \\tfrac{a}{k_e}(K(q_u) - k_e I))\\, e + \\dots`, a fast mode
+          that decays only if :math:`\\min \\mathrm{Re\\,eig}(bI + \\tfrac{a}{k_e}(K - k_e I)) > 0`
+          (residual: that minimum over b). For a = b: K/k_e must have eigenvalues with
+          positive real parts, which the Sec. 6.2 gains (K < 0 < k_e) violate at every
+          bandwidth. A5 is reported but not required.
 
         Returns an :class:`~pidpbc_pin.AssumptionReport` (same form as the checker's).
         """
@@ -660,31 +666,49 @@ class PIDPBC:
 
         results = []
         # A5
+        dets = np.array([self.det_gain(q) for q in qs])
+        scale = abs(g.ke) ** m
+        margin = float(np.min(np.abs(dets)) / scale)
+        worst = qs[int(np.argmin(np.abs(dets)))]
+        same_sign = bool(np.all(dets > 0) or np.all(dets < 0))
+        tol = 1e-6
+        msg = (
+            f"det K in [{dets.min():.4g}, {dets.max():.4g}] on the samples; min |det K|/|ke|^m"
+            f" = {margin:.3g}"
+        )
+        if not same_sign:
+            msg += "; det K changes sign, so it crosses 0 inside the domain"
         if self.derivative == "filtered":
-            results.append(
-                AssumptionResult(
-                    "A5", "det K(q_u) != 0 (well-posedness)", True, 0.0, 0.0, None,
-                    "not needed: the filtered derivative (eq. appdif) has no K(q_u) to invert",
-                    structural=True,
-                )
-            )
+            msg += " (not needed by the filtered derivative, which inverts no K; see 'filter')"
+            holds5 = True
         else:
-            dets = np.array([self.det_gain(q) for q in qs])
-            scale = abs(g.ke) ** m
-            margin = float(np.min(np.abs(dets)) / scale)
-            worst = qs[int(np.argmin(np.abs(dets)))]
-            same_sign = bool(np.all(dets > 0) or np.all(dets < 0))
-            tol = 1e-6
-            holds = same_sign and margin > tol
-            msg = (
-                f"det K in [{dets.min():.4g}, {dets.max():.4g}] on the samples; min |det K|/|ke|^m"
-                f" = {margin:.3g}"
+            holds5 = same_sign and margin > tol
+        results.append(
+            AssumptionResult(
+                "A5", "det K(q_u) != 0 (well-posedness)", holds5, margin, tol, worst, msg,
+                sense=">=",
             )
-            if not same_sign:
-                msg += "; det K changes sign, so it crosses 0 inside the domain"
+        )
+        if self.derivative == "filtered":
+            # Fast mode of the approximate differentiator: with e = y_d - z2,
+            # de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms); it must decay.
+            a, b = self.filter_a, self.filter_b
+            lam = np.array([
+                np.linalg.eigvals(b * np.eye(m) + (a / g.ke) * (self.nonlinear_gain(q) - g.ke * np.eye(m))).real.min()
+                for q in qs
+            ])
+            fmargin = float(lam.min() / b)
             results.append(
                 AssumptionResult(
-                    "A5", "det K(q_u) != 0 (well-posedness)", holds, margin, tol, worst, msg,
+                    "filter",
+                    "fast mode of the filtered derivative (eq. appdif) decays",
+                    bool(fmargin > 0),
+                    fmargin,
+                    0.0,
+                    qs[int(np.argmin(lam))],
+                    f"min Re eig(b I + (a/ke)(K - ke I))/b = {fmargin:.3g} with (a, b) = "
+                    f"({a:g}, {b:g}); for a = b this asks K(q_u)/ke to have eigenvalues with "
+                    "positive real parts",
                     sense=">=",
                 )
             )

@@ -322,6 +322,10 @@ class Robot:
         kind_of = dict(zip(self.joint_names, kinds))
         self._idx = np.array([model.joints[jid_of[c]].idx_v for c in self.coordinate_names])
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
+        # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
+        pa = self._idx[self.s :][:, None]
+        pu = self._idx[: self.s][None, :]
+        self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
         self._plain_config = model.nq == model.nv  # no continuous joint
         self._neutral = pin.neutral(model)
@@ -759,17 +763,28 @@ class Robot:
         q_u = self._check_vector(np.atleast_1d(q_u), "q_u", self.s)
         if not np.any(q_u):
             return np.zeros(self.m)
-        za = np.zeros(self.m)
         s = self.s
+        rows, cols = self._coupling_index
+        q = np.zeros(self.n)
+        model, data = self.model, self.data
 
-        def integrand(t: float) -> np.ndarray:
-            M = self._mass_matrix(self._configuration(np.concatenate([t * q_u, za])))
-            return np.linalg.solve(M[s:, s:], M[s:, :s] @ q_u)
+        def m_au_qu(t: float) -> np.ndarray:
+            # m_au(t q_u) q_u, read from the upper triangle crba fills (no symmetrisation)
+            q[:s] = t * q_u
+            Mu = pin.crba(model, data, self._configuration(q))
+            return Mu[rows, cols] @ q_u
 
-        coarse = sum(w * integrand(t) for t, w in _GL12)
-        fine = sum(w * integrand(t) for t, w in _GL24)
+        m_aa = self._mass_matrix(self._configuration(q))[s:, s:]
+        coarse = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _GL12))
+        fine = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _GL24))
         if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
             return np.asarray(fine, dtype=float)
+
+        def integrand(t: float) -> np.ndarray:
+            q[:s] = t * q_u
+            M = self._mass_matrix(self._configuration(q))
+            return np.linalg.solve(M[s:, s:], M[s:, :s] @ q_u)
+
         from scipy.integrate import quad_vec
 
         val, _err = quad_vec(integrand, 0.0, 1.0, epsabs=epsabs, epsrel=epsrel)

@@ -24,9 +24,7 @@ from __future__ import annotations
 import csv
 import math
 import os
-import sys
 import time
-import types
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -1170,19 +1168,3 @@ def _assemble(
         control_period=control_period, form=form, nfev=nfev, wall_time=wall,
         controller=controllers[0],
     )
-
-
-class _CallableModule(types.ModuleType):
-    """This module, callable as :func:`simulate`.
-
-    The package exports the function ``pidpbc_pin.simulate`` lazily, but importing this
-    submodule (``from pidpbc_pin.simulate import Trajectory``) binds the name
-    ``pidpbc_pin.simulate`` to the module instead; making the module callable keeps
-    ``pp.simulate(ctrl, q0, ...)`` working either way.
-    """
-
-    def __call__(self, *args: Any, **kwargs: Any) -> Trajectory:
-        return simulate(*args, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule

@@ -443,7 +443,10 @@ def test_filtered_derivative_law_and_rates(incline):
     assert np.allclose(dz1, yd) and np.allclose(dz2, 60.0 * (yd - z2))
     with pytest.raises(pp.ConfigurationError, match="needs the filter state z2"):
         ctrl.torque(q, v, z1)
-    assert ctrl.check_gains(samples=8)["A5"].holds
+    report = ctrl.check_gains(samples=8)
+    assert report["A5"].holds  # not needed by the filtered form
+    # K < 0 < ke near the upright position: the fast mode of the filter grows
+    assert not report["filter"].holds
 
 
 def test_bad_state_input_is_named(incline):
@@ -473,3 +476,19 @@ def test_compiled_and_numpy_kernels_agree(name, cancel):
         assert np.allclose(yd_c, ctrl.y_d(q, v), rtol=1e-12, atol=1e-12)
         tau, yd, det = ctrl.evaluate(q, v, z1)
         assert np.allclose(tau, tau_c) and det == pytest.approx(det_c)
+
+
+def test_filter_condition_holds_when_K_and_ke_share_their_sign():
+    crane = pp.load_model("overhead_crane")
+    gains = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
+    ctrl = pp.PIDPBC(crane, gains, np.zeros(4), derivative="filtered", derivative_filter=(200.0, 200.0))
+    report = ctrl.check_gains(samples=32)
+    assert report["filter"].holds and report["filter"].residual > 0.1, report["filter"].message
+
+
+def test_with_setpoint_keeps_the_subclass(incline):
+    class Logged(pp.PIDPBC):
+        pass
+
+    ctrl = Logged(incline, PAPER_GAINS, [0.0, 0.0])
+    assert type(ctrl.with_setpoint([0.0, -0.3])) is Logged
