@@ -131,8 +131,11 @@ try:  # pragma: no cover - exercised when numba is installed
     @numba.njit(cache=True)
     def _torque_exact_nb(M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD,
                          cancel):
+        # explicit loops: numba's matrix products go through BLAS, whose call overhead
+        # dominates at these sizes
         n = M_upper.shape[0]
         m = n - s
+        kd = ka - ku
         M = np.empty((n, n))
         C = np.empty((n, n))
         grad_V = np.empty(n)
@@ -143,6 +146,7 @@ try:  # pragma: no cover - exercised when numba is installed
                 pj = idx[j]
                 M[i, j] = M_upper[pi, pj] if pi <= pj else M_upper[pj, pi]
                 C[i, j] = Cp[pi, pj]
+        # [Y | qdd0] = M^-1 [G | r]
         R = np.zeros((n, m + 1))
         for i in range(m):
             R[s + i, i] = 1.0
@@ -150,38 +154,73 @@ try:  # pragma: no cover - exercised when numba is installed
             acc = 0.0
             for j in range(n):
                 acc -= C[i, j] * v[j]
-            if cancel:
-                if i < s:
-                    acc -= grad_V[i]
-            else:
+            if (not cancel) or i < s:
                 acc -= grad_V[i]
             R[i, m] = acc
         Y, _ = _lu_solve(M, R)
-        m_aa = np.ascontiguousarray(M[s:, s:])
-        B = np.empty((m, 2 * s))
+        # m_aa^-1
+        m_aa = np.empty((m, m))
+        eye = np.zeros((m, m))
+        for i in range(m):
+            eye[i, i] = 1.0
+            for j in range(m):
+                m_aa[i, j] = M[s + i, s + j]
+        Ai, _ = _lu_solve(m_aa, eye)
+        # X = m_aa^-1 m_au, Xdot = m_aa^-1 (mdot_au - mdot_aa X), Mdot = C + C^T
+        X = np.zeros((m, s))
         for i in range(m):
             for j in range(s):
-                B[i, j] = M[s + i, j]
-                B[i, s + j] = C[s + i, j] + C[j, s + i]
-        W, _ = _lu_solve(m_aa, B)
-        X = np.ascontiguousarray(W[:, :s])
-        Mdot_aa = np.empty((m, m))
+                acc = 0.0
+                for k in range(m):
+                    acc += Ai[i, k] * M[s + k, j]
+                X[i, j] = acc
+        T = np.empty((m, s))
         for i in range(m):
+            for j in range(s):
+                acc = C[s + i, j] + C[j, s + i]
+                for k in range(m):
+                    acc -= (C[s + i, s + k] + C[s + k, s + i]) * X[k, j]
+                T[i, j] = acc
+        Xdot_v = np.zeros(m)
+        yd = np.empty(m)
+        for i in range(m):
+            acc = 0.0
+            acc2 = 0.0
+            for j in range(s):
+                xd = 0.0
+                for k in range(m):
+                    xd += Ai[i, k] * T[k, j]
+                acc += xd * v[j]
+                acc2 += X[i, j] * v[j]
+            Xdot_v[i] = acc
+            yd[i] = kd * acc2 + ka * v[s + i]
+        # Gamma [Y | qdd0]
+        GY = np.empty((m, m + 1))
+        for i in range(m):
+            for j in range(m + 1):
+                acc = ka * Y[s + i, j]
+                for k in range(s):
+                    acc += kd * X[i, k] * Y[k, j]
+                GY[i, j] = acc
+        K = np.empty((m, m))
+        rhs = np.empty((m, 1))
+        for i in range(m):
+            Si = 0.0
             for j in range(m):
-                Mdot_aa[i, j] = C[s + i, s + j] + C[s + j, s + i]
-        Z, _ = _lu_solve(m_aa, Mdot_aa @ X)
-        Xdot = np.ascontiguousarray(W[:, s:]) - Z
-        GY = (ka - ku) * (X @ np.ascontiguousarray(Y[:s])) + ka * np.ascontiguousarray(Y[s:])
-        K = ke * np.eye(m) + KD @ np.ascontiguousarray(GY[:, :m])
-        vu = np.ascontiguousarray(v[:s])
-        S = KD @ (np.ascontiguousarray(GY[:, m]) + (ka - ku) * (Xdot @ vu))
-        yd = (ka - ku) * (X @ vu) + ka * np.ascontiguousarray(v[s:])
-        rhs = (-(KP @ yd) - KI @ z1 - S).reshape((m, 1))
+                acc = ke if i == j else 0.0
+                for l in range(m):
+                    acc += KD[i, l] * GY[l, j]
+                K[i, j] = acc
+            for l in range(m):
+                Si += KD[i, l] * (GY[l, m] + kd * Xdot_v[l])
+            acc = -Si
+            for l in range(m):
+                acc -= KP[i, l] * yd[l] + KI[i, l] * z1[l]
+            rhs[i, 0] = acc
         sol, detK = _lu_solve(K, rhs)
-        u = sol[:, 0].copy()
-        if cancel:
-            for i in range(m):
-                u[i] += grad_V[s + i]
+        u = np.empty(m)
+        for i in range(m):
+            u[i] = sol[i, 0] + (grad_V[s + i] if cancel else 0.0)
         return u, detK, yd
 
     @numba.njit(cache=True)
@@ -193,8 +232,11 @@ try:  # pragma: no cover - exercised when numba is installed
                                 cancel)
 
     HAVE_NUMBA = True
+    #: the compiled kernel with the packed signature of :func:`torque_exact`, or None
+    torque_exact_compiled = _torque_exact_packed
 except ImportError:  # pragma: no cover - the plain NumPy path
     HAVE_NUMBA = False
+    torque_exact_compiled = None
 
 
 def pack(s: int, cancel: bool, ke: float, ka: float, ku: float, KP: np.ndarray,

@@ -238,6 +238,7 @@ class PIDPBC:
         self._z1_eq.setflags(write=False)
         self._G = np.vstack([np.zeros((s, m)), np.eye(m)])
         self._zero_n = np.zeros(n)
+        self._det_floor = SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m
         self._kparams, self._kgains = _kernels.pack(
             s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self.KP, self.KI, self.KD
         )
@@ -409,8 +410,14 @@ class PIDPBC:
         robot = self.robot
         q = robot._check_vector(q)
         v = robot._check_vector(v, "v")
-        z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
-        return self._torque(q, v, z1, None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m))
+        z1 = robot._check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", self._m)
+        if self.derivative == "exact":
+            tau, detK, _ = self._torque_exact(q, v, z1)
+            if not (abs(detK) > self._det_floor):  # also catches NaN
+                self._raise_singular(q, detK)
+            return tau
+        z2 = None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m)
+        return self._torque(q, v, z1, z2)
 
     def _torque(
         self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None
@@ -429,11 +436,14 @@ class PIDPBC:
         return tau
 
     def _check_det(self, q: np.ndarray, detK: float) -> None:
-        if not np.isfinite(detK) or abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(self.gains.ke) ** self._m:
-            raise GainError(
-                f"K(q_u) is singular at q = {np.array2string(q, precision=4)} "
-                f"(det K = {detK:.3g}): A5 fails there"
-            )
+        if not (abs(detK) > self._det_floor):  # also catches NaN
+            self._raise_singular(q, detK)
+
+    def _raise_singular(self, q: np.ndarray, detK: float) -> None:
+        raise GainError(
+            f"K(q_u) is singular at q = {np.array2string(q, precision=4)} "
+            f"(det K = {detK:.3g}): A5 fails there"
+        )
 
     def evaluate(
         self, q: Any, v: Any, z1: Any, z2: Any = None
@@ -465,10 +475,9 @@ class PIDPBC:
         C = pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v))
         gp = pin.computeGeneralizedGravity(model, data, qp)
         spring = robot._k * (q - robot._rest) if robot._has_springs else self._zero_n
-        if compiled:
-            return _kernels.torque_exact(
-                Mu, C, gp, spring, robot._idx, v, z1, self._kparams, self._kgains
-            )
+        kernel = _kernels.torque_exact_compiled
+        if compiled and kernel is not None:
+            return kernel(Mu, C, gp, spring, robot._idx, v, z1, self._kparams, self._kgains)
         g = self.gains
         return _kernels.torque_exact_numpy(
             Mu, C, gp, spring, robot._idx, v, z1, self._s, g.ke, g.ka, g.ku,
