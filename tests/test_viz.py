@@ -249,6 +249,18 @@ def test_sweep_overlays_one_line_per_trajectory(incline):
     (legend,) = full.legends
     assert [t.get_text() for t in legend.get_texts()] == labels
 
+    # with a title the legend moves below the plots: the two must not overlap
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    titled = plots.plot_sweep(trajs, labels, title="k_a sweep")
+    FigureCanvasAgg(titled).draw()
+    renderer = titled.canvas.get_renderer()
+    (legend,) = titled.legends
+    box_legend = legend.get_window_extent(renderer)
+    box_title = titled._suptitle.get_window_extent(renderer)
+    assert not box_legend.overlaps(box_title)
+    assert box_legend.y1 <= min(ax.get_window_extent(renderer).y0 for ax in titled.axes) + 1
+
 
 def test_sweep_marks_failed_runs_and_rejects_bad_arguments(incline, crane):
     ok = make_trajectory(incline)

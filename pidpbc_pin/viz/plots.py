@@ -264,13 +264,14 @@ def _finish(
         fig.suptitle(title)
 
 
-def _sweep_legend(fig: Any, ax: Any, count: int) -> None:
-    """One legend entry per trajectory, above the figure, from the lines of ``ax``."""
+def _sweep_legend(fig: Any, ax: Any, count: int, below: bool = False) -> None:
+    """One legend entry per trajectory, above the figure (below it when a title takes the
+    top), from the lines of ``ax``."""
     handles = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
     fig.legend(
         handles=handles[:count],
         labels=[h.get_label() for h in handles[:count]],
-        loc="outside upper center",
+        loc="outside lower center" if below else "outside upper center",
         ncols=min(count, 6),
         fontsize="small",
     )
@@ -636,7 +637,7 @@ def plot_sweep(
         _finish(first, items, None, subs[0], legend=False)
         _finish(_draw_velocities(subs[1], items, layout, angles), items, None, subs[1], False)
         _finish(_draw_input(subs[2], items, layout, False), items, None, subs[2], False)
-        _sweep_legend(fig, first[0], len(items))
+        _sweep_legend(fig, first[0], len(items), below=bool(title))
         if title:
             fig.suptitle(title)
         return fig
