@@ -154,7 +154,7 @@ def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
     return text
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class AssumptionReport:
     """The results of :func:`check_assumptions` for one robot.
 
@@ -196,6 +196,13 @@ class AssumptionReport:
 
     def __iter__(self) -> Iterator[AssumptionResult]:
         return iter(self.results)
+
+    def __repr__(self) -> str:
+        verdicts = " ".join(f"{r.name}={'yes' if r.holds else 'no'}" for r in self.results)
+        return (
+            f"AssumptionReport({self.robot_name!r}, in_class={self.in_class}, {verdicts}, "
+            f"samples={self.samples}, seed={self.seed})"
+        )
 
     def __len__(self) -> int:
         return len(self.results)

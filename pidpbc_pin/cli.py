@@ -242,7 +242,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         ctrl = PIDPBC(robot, gains, q_star, cancel_potential=cancel)
         if cancel is False:
             op = ctrl.check_gains(samples=args.samples,
-                                  domain={"pendulum": (np.deg2rad(-20.0), np.deg2rad(50.0))})
+                                  domain={"pendulum": (-0.3, 0.9)})
             print()
             print(op)
         label = (

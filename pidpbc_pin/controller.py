@@ -787,7 +787,7 @@ class PIDPBC:
         )
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, repr=False)
 class GainReport:
     """Result of :meth:`PIDPBC.check_gains`: A5, A7 and the sign condition of Lemma 1.
 
@@ -814,6 +814,13 @@ class GainReport:
 
     def __iter__(self) -> Any:
         return iter(self.results)
+
+    def __repr__(self) -> str:
+        verdicts = " ".join(f"{r.name}={'yes' if r.holds else 'no'}" for r in self.results)
+        return (
+            f"GainReport({self.robot_name!r}, lyapunov_stable={self.lyapunov_stable}, "
+            f"{verdicts}, samples={self.samples}, seed={self.seed})"
+        )
 
     @property
     def lyapunov_stable(self) -> bool:

@@ -491,3 +491,9 @@ def test_inertia_wheel_offset_boundary():
     assert not outside.holds and outside.residual == pytest.approx(2 * TOL_EXACT, rel=0.02)
     assert "'wheel'" in outside.message
     assert not _wheel_A2(-2.0 * e_crit).holds
+
+
+def test_report_repr_is_one_line():
+    robot = pp.load_model("cart_pendulum_incline")
+    text = repr(pp.check_assumptions(robot, samples=8, seed=0))
+    assert "\n" not in text and "in_class=True" in text and "A9=no" in text
