@@ -47,24 +47,28 @@ _LAZY = {
     "PIDPBC": "controller",
 }
 
-__all__ = sorted(
-    [
-        "ActuationError",
-        "ConfigurationError",
-        "EquilibriumError",
-        "GainError",
-        "NotInClassError",
-        "PidPbcError",
-        "Robot",
-        "SimulationError",
-        "Spring",
-        "Trajectory",
-        "URDFError",
-        "__version__",
-        "simulate",
-        *_LAZY,
-    ]
-)
+__all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
+    "ActuationError",
+    "AssumptionReport",
+    "AssumptionResult",
+    "ConfigurationError",
+    "EquilibriumError",
+    "GainError",
+    "Gains",
+    "NotInClassError",
+    "PIDPBC",
+    "PidPbcError",
+    "Robot",
+    "SimulationError",
+    "Spring",
+    "Trajectory",
+    "URDFError",
+    "__version__",
+    "bundled_models",
+    "check_assumptions",
+    "load_model",
+    "simulate",
+]
 
 
 def __getattr__(name: str) -> Any:

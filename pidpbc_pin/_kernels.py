@@ -129,8 +129,9 @@ try:  # pragma: no cover - exercised when numba is installed
         return x, det
 
     @numba.njit(cache=True)
-    def _torque_exact_nb(M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD,
-                         cancel):
+    def _torque_exact_nb(
+        M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel
+    ):
         # explicit loops: numba's matrix products go through BLAS, whose call overhead
         # dominates at these sizes
         n = M_upper.shape[0]
@@ -208,14 +209,14 @@ try:  # pragma: no cover - exercised when numba is installed
             Si = 0.0
             for j in range(m):
                 acc = ke if i == j else 0.0
-                for l in range(m):
-                    acc += KD[i, l] * GY[l, j]
+                for p in range(m):
+                    acc += KD[i, p] * GY[p, j]
                 K[i, j] = acc
-            for l in range(m):
-                Si += KD[i, l] * (GY[l, m] + kd * Xdot_v[l])
+            for p in range(m):
+                Si += KD[i, p] * (GY[p, m] + kd * Xdot_v[p])
             acc = -Si
-            for l in range(m):
-                acc -= KP[i, l] * yd[l] + KI[i, l] * z1[l]
+            for p in range(m):
+                acc -= KP[i, p] * yd[p] + KI[i, p] * z1[p]
             rhs[i, 0] = acc
         sol, detK = _lu_solve(K, rhs)
         u = np.empty(m)
@@ -227,9 +228,23 @@ try:  # pragma: no cover - exercised when numba is installed
     def _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z1, params, gains):
         s = int(params[0])
         cancel = params[1] != 0.0
-        return _torque_exact_nb(M_upper, Cp, g_pin, spring_grad, idx, v, z1, s,
-                                params[2], params[3], params[4], gains[0], gains[1], gains[2],
-                                cancel)
+        return _torque_exact_nb(
+            M_upper,
+            Cp,
+            g_pin,
+            spring_grad,
+            idx,
+            v,
+            z1,
+            s,
+            params[2],
+            params[3],
+            params[4],
+            gains[0],
+            gains[1],
+            gains[2],
+            cancel,
+        )
 
     HAVE_NUMBA = True
     #: the compiled kernel with the packed signature of :func:`torque_exact`, or None
@@ -239,8 +254,16 @@ except ImportError:  # pragma: no cover - the plain NumPy path
     torque_exact_compiled = None
 
 
-def pack(s: int, cancel: bool, ke: float, ka: float, ku: float, KP: np.ndarray,
-         KI: np.ndarray, KD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pack(
+    s: int,
+    cancel: bool,
+    ke: float,
+    ka: float,
+    ku: float,
+    KP: np.ndarray,
+    KI: np.ndarray,
+    KD: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """(params, gains) arrays for :func:`torque_exact` (few arguments: fast dispatch)."""
     params = np.array([s, 1.0 if cancel else 0.0, ke, ka, ku], dtype=float)
     gains = np.ascontiguousarray(np.stack([KP, KI, KD]).astype(float))
@@ -265,6 +288,19 @@ def torque_exact(
     if HAVE_NUMBA:
         return _torque_exact_packed(M_upper, C, g_pin, spring_grad, idx, v, z1, params, gains)
     return torque_exact_numpy(
-        M_upper, C, g_pin, spring_grad, idx, v, z1, int(params[0]), params[2], params[3],
-        params[4], gains[0], gains[1], gains[2], bool(params[1]),
+        M_upper,
+        C,
+        g_pin,
+        spring_grad,
+        idx,
+        v,
+        z1,
+        int(params[0]),
+        params[2],
+        params[3],
+        params[4],
+        gains[0],
+        gains[1],
+        gains[2],
+        bool(params[1]),
     )

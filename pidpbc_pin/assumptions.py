@@ -228,16 +228,18 @@ class AssumptionReport:
         lo, hi = self.domain
         parts = [
             f"{c} in [{a:.4g}, {b:.4g}]"
-            for c, a, b in zip(self.coordinate_names, lo, hi)
+            for c, a, b in zip(self.coordinate_names, lo, hi, strict=False)
         ]
         if len(parts) > limit:
             parts = parts[:limit] + [f"... ({len(self.coordinate_names)} coordinates)"]
         return ", ".join(parts)
 
     def _footer(self) -> str:
-        verdict = "yes" if self.in_class else "no (fails " + ", ".join(
-            a for a in IN_CLASS if not self._by_name[a].holds
-        ) + ")"
+        verdict = (
+            "yes"
+            if self.in_class
+            else "no (fails " + ", ".join(a for a in IN_CLASS if not self._by_name[a].holds) + ")"
+        )
         return (
             f"In class (A1-A4, A6): {verdict}.\n"
             f"Evidence on {self.samples} seeded samples (seed {self.seed}) of the domain "
@@ -363,7 +365,7 @@ def _unlimited(robot: Robot) -> np.ndarray:
     model = robot.model
     jid_of = {model.names[j]: j for j in range(1, model.njoints)}
     out = np.zeros(robot.n, dtype=bool)
-    for i, (c, kind) in enumerate(zip(robot.coordinate_names, robot.joint_kinds)):
+    for i, (c, kind) in enumerate(zip(robot.coordinate_names, robot.joint_kinds, strict=False)):
         if kind == "continuous":
             out[i] = True
             continue
@@ -371,8 +373,11 @@ def _unlimited(robot: Robot) -> np.ndarray:
         lo = float(model.lowerPositionLimit[iq])
         hi = float(model.upperPositionLimit[iq])
         limited = (
-            math.isfinite(lo) and math.isfinite(hi) and abs(lo) < _UNLIMITED
-            and abs(hi) < _UNLIMITED and hi > lo
+            math.isfinite(lo)
+            and math.isfinite(hi)
+            and abs(lo) < _UNLIMITED
+            and abs(hi) < _UNLIMITED
+            and hi > lo
         )
         out[i] = not limited
     return out
@@ -417,7 +422,7 @@ def _resolve_domain(robot: Robot, domain: Any) -> tuple[np.ndarray, np.ndarray]:
                 f"domain has {len(arr)} entries; expected a box (lower, upper) of two arrays "
                 f"of shape ({n},)"
             )
-        for what, x in zip(("lower", "upper"), arr):
+        for what, x in zip(("lower", "upper"), arr, strict=False):
             if x.shape != (n,):
                 raise ConfigurationError(
                     f"domain {what} bound has shape {x.shape}; expected ({n},) "
@@ -434,7 +439,9 @@ def _resolve_domain(robot: Robot, domain: Any) -> tuple[np.ndarray, np.ndarray]:
     if np.any(inverted):
         raise ConfigurationError(
             "domain lower bound exceeds the upper bound for "
-            + ", ".join(f"{names[i]!r} ({lo[i]:.4g} > {hi[i]:.4g})" for i in np.flatnonzero(inverted))
+            + ", ".join(
+                f"{names[i]!r} ({lo[i]:.4g} > {hi[i]:.4g})" for i in np.flatnonzero(inverted)
+            )
         )
     lo.setflags(write=False)
     hi.setflags(write=False)
@@ -487,9 +494,7 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return out
 
 
-def _evaluate(
-    robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float
-) -> _Metrics:
+def _evaluate(robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float) -> _Metrics:
     """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n) and reduce them."""
     B, n = Q.shape
     s, m = robot.s, robot.m
@@ -534,9 +539,12 @@ def _evaluate(
         gu0[b] = robot.potential_gradient(qu0)
     # NaN and inf in the derivatives propagate to the squared norms.
     finite = (
-        np.isfinite(M).all(axis=(1, 2)) & np.isfinite(sq_M).all(axis=1)
-        & np.isfinite(sq_maa).all(axis=1) & np.isfinite(H).all(axis=(1, 2))
-        & np.isfinite(Ha0).all(axis=(1, 2)) & np.isfinite(gu0).all(axis=1)
+        np.isfinite(M).all(axis=(1, 2))
+        & np.isfinite(sq_M).all(axis=1)
+        & np.isfinite(sq_maa).all(axis=1)
+        & np.isfinite(H).all(axis=(1, 2))
+        & np.isfinite(Ha0).all(axis=(1, 2))
+        & np.isfinite(gu0).all(axis=1)
     )
     if s > 1:
         finite &= np.isfinite(D_au).all(axis=(1, 2, 3)) & np.isfinite(D_aau).all(axis=(1, 2, 3))
@@ -757,8 +765,16 @@ def _frozen(q: np.ndarray) -> np.ndarray:
     return q
 
 
-def _result(name: str, holds: bool, residual: float, tol: float, worst: Any, message: str,
-            sense: str = "<=", structural: bool = False) -> AssumptionResult:
+def _result(
+    name: str,
+    holds: bool,
+    residual: float,
+    tol: float,
+    worst: Any,
+    message: str,
+    sense: str = "<=",
+    structural: bool = False,
+) -> AssumptionResult:
     return AssumptionResult(
         name=name,
         description=_DESCRIPTIONS[name],
@@ -774,7 +790,11 @@ def _result(name: str, holds: bool, residual: float, tol: float, worst: Any, mes
 
 def _a1(robot: Robot) -> AssumptionResult:
     return _result(
-        "A1", True, 0.0, TOL_EXACT, None,
+        "A1",
+        True,
+        0.0,
+        TOL_EXACT,
+        None,
         f"structural: all {robot.n} coordinates are one-DOF joint coordinates and each of "
         f"the {robot.m} actuators acts on its own joint, so G = [0_{robot.s}x{robot.m}; "
         f"I_{robot.m}] in the order (q_u, q_a)",
@@ -794,8 +814,10 @@ def _a2(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float) -> Assumpt
     if r <= TOL_EXACT:
         msg = f"M does not depend on q_a: max |dM/dq_a|/|M| = {r:.3g} on {N} samples"
     else:
-        msg = (f"M depends on actuated {k!r}: |dM/dq_{k}|/|M| = {r:.3g} {_unit(robot, ki, L)} "
-               "at the worst sample")
+        msg = (
+            f"M depends on actuated {k!r}: |dM/dq_{k}|/|M| = {r:.3g} {_unit(robot, ki, L)} "
+            "at the worst sample"
+        )
     return _result("A2", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
 
 
@@ -807,20 +829,29 @@ def _a3(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float) -> Assumpt
     if r <= TOL_EXACT:
         msg = f"m_aa is constant: max |dm_aa/dq|/|m_aa| = {r:.3g} on {N} samples"
     else:
-        msg = (f"m_aa varies with {k!r}: |dm_aa/dq_{k}|/|m_aa| = {r:.3g} "
-               f"{_unit(robot, ki, L)} at the worst sample")
+        msg = (
+            f"m_aa varies with {k!r}: |dm_aa/dq_{k}|/|m_aa| = {r:.3g} "
+            f"{_unit(robot, ki, L)} at the worst sample"
+        )
     return _result("A3", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
 
 
-def _a4(robot: Robot, met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int,
-        ell: np.ndarray, e0: float) -> AssumptionResult:
+def _a4(
+    robot: Robot,
+    met: _Metrics,
+    Q: np.ndarray,
+    names: tuple[str, ...],
+    s: int,
+    N: int,
+    ell: np.ndarray,
+    e0: float,
+) -> AssumptionResult:
     b = int(np.argmax(met.r4))
     r_cross = float(met.r4[b])
     unlimited = _unlimited(robot)
     k = np.array([robot.springs[c].stiffness if c in robot.springs else 0.0 for c in names])
     sliders = [
-        i for i in range(s)
-        if robot.joint_kinds[i] == "prismatic" and unlimited[i] and k[i] == 0.0
+        i for i in range(s) if robot.joint_kinds[i] == "prismatic" and unlimited[i] and k[i] == 0.0
     ]
     negative = [i for i in range(s) if unlimited[i] and k[i] < 0.0]
     r_b, worst_b, why_b, structural_b = 0.0, None, "", False
@@ -832,27 +863,35 @@ def _a4(robot: Robot, met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: i
             i = sliders[int(jj)]
             worst_b = Q[bb].copy()
             worst_b[s:] = 0.0
-            why_b = (f"V_u is unbounded below along the unactuated prismatic {names[i]!r} "
-                     f"(no limits, no spring): dV/dq = {robot.potential_gradient(worst_b)[i]:.3g}"
-                     f" N along a line where V_u is affine")
+            why_b = (
+                f"V_u is unbounded below along the unactuated prismatic {names[i]!r} "
+                f"(no limits, no spring): dV/dq = {robot.potential_gradient(worst_b)[i]:.3g}"
+                f" N along a line where V_u is affine"
+            )
     for i in negative:
         kk = abs(float(k[i])) * ell[i] ** 2
         r_neg = kk / (kk + e0)
         if r_neg > r_b:
             r_b, worst_b, structural_b = r_neg, None, True
-            why_b = (f"V_u is unbounded below: negative spring k = {float(k[i]):.3g} on the "
-                     f"unactuated {names[i]!r}, which has no limits")
+            why_b = (
+                f"V_u is unbounded below: negative spring k = {float(k[i]):.3g} on the "
+                f"unactuated {names[i]!r}, which has no limits"
+            )
     holds = r_cross <= TOL_EXACT and r_b <= TOL_EXACT
     parts = []
     if r_cross > TOL_EXACT:
-        parts.append(f"V does not split as V_a + V_u: |d2V/dq_u dq_a|/(|H| + E0) = "
-                     f"{r_cross:.3g} at the worst sample")
+        parts.append(
+            f"V does not split as V_a + V_u: |d2V/dq_u dq_a|/(|H| + E0) = "
+            f"{r_cross:.3g} at the worst sample"
+        )
     if r_b > TOL_EXACT:
         parts.append(why_b)
     if holds:
         checked = ", ".join(repr(names[i]) for i in sliders) or "none"
-        msg = (f"max cross Hessian |d2V/dq_u dq_a|/(|H| + E0) = {r_cross:.3g} on {N} samples; "
-               f"V_u bounded below (free unactuated sliders checked: {checked})")
+        msg = (
+            f"max cross Hessian |d2V/dq_u dq_a|/(|H| + E0) = {r_cross:.3g} on {N} samples; "
+            f"V_u bounded below (free unactuated sliders checked: {checked})"
+        )
     else:
         msg = "; ".join(parts)
     if r_b > r_cross:
@@ -863,7 +902,11 @@ def _a4(robot: Robot, met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: i
 def _a6(met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int) -> AssumptionResult:
     if s == 1:
         return _result(
-            "A6", True, 0.0, TOL_EXACT, None,
+            "A6",
+            True,
+            0.0,
+            TOL_EXACT,
+            None,
             "structural: s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is "
             "1 x 1, hence symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
             structural=True,
@@ -872,11 +915,15 @@ def _a6(met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int) ->
     r = float(met.r6[b])
     row = names[s + int(met.i6[b])]
     if r <= TOL_EXACT:
-        msg = (f"Jacobians of the rows of m_aa^-1 m_au w.r.t. q_u are symmetric: max "
-               f"asymmetry {r:.3g} on {N} samples")
+        msg = (
+            f"Jacobians of the rows of m_aa^-1 m_au w.r.t. q_u are symmetric: max "
+            f"asymmetry {r:.3g} on {N} samples"
+        )
     else:
-        msg = (f"row {row!r} of m_aa^-1 m_au is not a gradient field: |J - J^T|/(|J| + "
-               f"|row|) = {r:.3g} at the worst sample")
+        msg = (
+            f"row {row!r} of m_aa^-1 m_au is not a gradient field: |J - J^T|/(|J| + "
+            f"|row|) = {r:.3g} at the worst sample"
+        )
     return _result("A6", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
 
 
@@ -917,8 +964,9 @@ def _locate_rank_drop(
     return qa + 0.5 * (ta + tb) * (qb - qa)
 
 
-def _a9(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, ell: np.ndarray,
-        e0: float) -> AssumptionResult:
+def _a9(
+    robot: Robot, met: _Metrics, Q: np.ndarray, N: int, ell: np.ndarray, e0: float
+) -> AssumptionResult:
     s, m = robot.s, robot.m
     # Injectivity margin of grad V_u from the Hessian of V_u at (q_u, 0).
     scale = float(np.max(np.maximum(np.abs(met.lam_min), np.abs(met.lam_max)))) + e0
@@ -934,15 +982,21 @@ def _a9(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, ell: np.ndarray,
     worst_mu[s:] = 0.0
     inj_ok = mu >= TOL_RANK
     if inj_ok:
-        inj_msg = (f"Hessian of V_u {sign} definite on all samples (margin {mu:.3g}), so grad "
-                   "V_u is injective on the box")
+        inj_msg = (
+            f"Hessian of V_u {sign} definite on all samples (margin {mu:.3g}), so grad "
+            "V_u is injective on the box"
+        )
     elif max(abs(pos), abs(neg)) == 0.0:
-        inj_msg = ("the Hessian of V_u is zero on all samples (V_u affine): grad V_u is "
-                   "constant, not injective")
+        inj_msg = (
+            "the Hessian of V_u is zero on all samples (V_u affine): grad V_u is "
+            "constant, not injective"
+        )
     else:
-        inj_msg = (f"Hessian of V_u is not definite with one sign on all samples (eigenvalues "
-                   f"from {float(np.min(met.lam_min)):.3g} to {float(np.max(met.lam_max)):.3g} "
-                   "J): injectivity of grad V_u not established")
+        inj_msg = (
+            f"Hessian of V_u is not definite with one sign on all samples (eigenvalues "
+            f"from {float(np.min(met.lam_min)):.3g} to {float(np.max(met.lam_max)):.3g} "
+            "J): injectivity of grad V_u not established"
+        )
     # Rank margin of m_au.
     if s > m:
         rho, worst_rho, rank_ok = 0.0, None, False
@@ -959,8 +1013,10 @@ def _a9(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, ell: np.ndarray,
             worst_rho = _locate_rank_drop(robot, qa, qb, ell)
             sv = np.linalg.svd(_scaled_mau(robot, worst_rho, ell), compute_uv=False)
             rho = min(rho, float(sv[-1]) / max(top, float(sv[0])))
-            rank_msg = (f"m_au is singular inside the box: det m_au changes sign between "
-                        f"samples, zero located by bisection (sigma_min/sigma_max = {rho:.3g})")
+            rank_msg = (
+                f"m_au is singular inside the box: det m_au changes sign between "
+                f"samples, zero located by bisection (sigma_min/sigma_max = {rho:.3g})"
+            )
         elif rho >= TOL_RANK:
             rank_msg = f"rank m_au = s = {s}: min sigma_min / max sigma_max = {rho:.3g}"
         else:

@@ -23,7 +23,8 @@ The PID acts on the weighted sum of the two passive outputs of Prop. 1 (eq. yd, 
     K = k_e I_m + K_D \\Gamma M^{-1} G, \\qquad S = K_D (\\Gamma \\ddot q_0 + \\dot\\Gamma \\dot q).
 
 With the block inverse of M one finds
-:math:`\\Gamma M^{-1} G = k_a m_{aa}^{-1} + k_u m_{aa}^{-1} m_{au} (m^s_{uu})^{-1} m_{au}^\\top m_{aa}^{-1}`,
+:math:`\\Gamma M^{-1} G = k_a m_{aa}^{-1}
++ k_u m_{aa}^{-1} m_{au} (m^s_{uu})^{-1} m_{au}^\\top m_{aa}^{-1}`,
 which is eq. bark0; S equals eq. bfS (both cross-checked in the tests). :math:`\\dot\\Gamma` uses
 :math:`\\dot M = C + C^\\top` (Pinocchio's Christoffel-based C), so no numerical
 differentiation is involved anywhere.
@@ -183,7 +184,9 @@ class PIDPBC:
         _report: Any = None,
     ) -> None:
         if not isinstance(robot, Robot):
-            raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
+            raise ConfigurationError(
+                f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}"
+            )
         if not isinstance(gains, Gains):
             raise GainError(f"gains must be a pidpbc_pin.Gains, got {type(gains).__name__}")
         if derivative not in ("exact", "filtered"):
@@ -305,7 +308,10 @@ class PIDPBC:
             sol = root(fun, q_star[:s], jac=jac, method="hybr")
         except Exception:  # pragma: no cover - scipy failure modes
             return None
-        if sol.success and np.linalg.norm(fun(sol.x)) <= self.equilibrium_tol * self._gradient_scale():
+        if (
+            sol.success
+            and np.linalg.norm(fun(sol.x)) <= self.equilibrium_tol * self._gradient_scale()
+        ):
             return np.asarray(sol.x)
         return None
 
@@ -336,7 +342,6 @@ class PIDPBC:
         return self._gamma(X) @ v
 
     def _K(self, M: np.ndarray, X: np.ndarray) -> np.ndarray:
-        s = self._s
         Minv_G = np.linalg.solve(M, self._G)
         return self.gains.ke * np.eye(self._m) + self.KD @ (self._gamma(X) @ Minv_G)
 
@@ -480,8 +485,21 @@ class PIDPBC:
             return kernel(Mu, C, gp, spring, robot._idx, v, z1, self._kparams, self._kgains)
         g = self.gains
         return _kernels.torque_exact_numpy(
-            Mu, C, gp, spring, robot._idx, v, z1, self._s, g.ke, g.ka, g.ku,
-            self.KP, self.KI, self.KD, self.cancel_potential,
+            Mu,
+            C,
+            gp,
+            spring,
+            robot._idx,
+            v,
+            z1,
+            self._s,
+            g.ke,
+            g.ka,
+            g.ku,
+            self.KP,
+            self.KI,
+            self.KD,
+            self.cancel_potential,
         )
 
     def controller_rates(
@@ -509,9 +527,7 @@ class PIDPBC:
         s = self._s
         g = self.gains
         VN = self.robot.coupling_potential(q[:s])
-        return (
-            g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
-        )
+        return g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
 
     def initial_integrator(self, q0: Any) -> np.ndarray:
         """z1(0) of eq. z10 that assigns the equilibrium q* (Prop. 2), (m,).
@@ -575,7 +591,8 @@ class PIDPBC:
 
         .. math::
 
-            M_d = \\begin{bmatrix} A & k_e k_a m_{au}^\\top + k_a(k_a-k_u) m_{au}^\\top m_{aa}^{-1} K_D
+            M_d = \\begin{bmatrix} A &
+            k_e k_a m_{au}^\\top + k_a(k_a-k_u) m_{au}^\\top m_{aa}^{-1} K_D
             \\\\ k_e k_a m_{au} + k_a(k_a-k_u) K_D m_{aa}^{-1} m_{au} & k_e k_a m_{aa} + k_a^2 K_D
             \\end{bmatrix},
 
@@ -694,7 +711,13 @@ class PIDPBC:
             holds5 = same_sign and margin > tol
         results.append(
             AssumptionResult(
-                "A5", "det K(q_u) != 0 (well-posedness)", holds5, margin, tol, worst, msg,
+                "A5",
+                "det K(q_u) != 0 (well-posedness)",
+                holds5,
+                margin,
+                tol,
+                worst,
+                msg,
                 sense=">=",
             )
         )
@@ -702,10 +725,14 @@ class PIDPBC:
             # Fast mode of the approximate differentiator: with e = y_d - z2,
             # de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms); it must decay.
             a, b = self.filter_a, self.filter_b
-            lam = np.array([
-                np.linalg.eigvals(b * np.eye(m) + (a / g.ke) * (self.nonlinear_gain(q) - g.ke * np.eye(m))).real.min()
-                for q in qs
-            ])
+            lam = np.array(
+                [
+                    np.linalg.eigvals(
+                        b * np.eye(m) + (a / g.ke) * (self.nonlinear_gain(q) - g.ke * np.eye(m))
+                    ).real.min()
+                    for q in qs
+                ]
+            )
             fmargin = float(lam.min() / b)
             results.append(
                 AssumptionResult(
@@ -810,7 +837,9 @@ class GainReport:
         for r in self.results:
             if r.name == name:
                 return r
-        raise KeyError(f"no condition {name!r}; checked: " + ", ".join(r.name for r in self.results))
+        raise KeyError(
+            f"no condition {name!r}; checked: " + ", ".join(r.name for r in self.results)
+        )
 
     def __iter__(self) -> Any:
         return iter(self.results)
@@ -830,7 +859,8 @@ class GainReport:
     def _footer(self) -> str:
         lo, hi = self.domain
         box = ", ".join(
-            f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(self.coordinate_names, lo, hi)
+            f"{c} in [{a:.4g}, {b:.4g}]"
+            for c, a, b in zip(self.coordinate_names, lo, hi, strict=False)
         )
         return (
             f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if self.lyapunov_stable else 'no'}."
@@ -841,7 +871,9 @@ class GainReport:
     def __str__(self) -> str:
         lines = [f"Gain conditions of Romero et al. 2018 for {self.controller}"]
         for r in self.results:
-            worst = "-" if r.worst_q is None else np.array2string(np.asarray(r.worst_q), precision=3)
+            worst = (
+                "-" if r.worst_q is None else np.array2string(np.asarray(r.worst_q), precision=3)
+            )
             lines.append(
                 f"  {r.name:<7} {'yes' if r.holds else 'NO ':<4} residual {r.residual:<10.3g} "
                 f"worst q {worst:<20} {r.message}"
@@ -854,7 +886,8 @@ class GainReport:
         esc = html.escape
         rows = "".join(
             f"<tr><td title='{esc(r.description)}'>{esc(r.name)}</td>"
-            f"<td style='color:{'#1a7f37' if r.holds else '#cf222e'}'>{'yes' if r.holds else 'no'}</td>"
+            f"<td style='color:{'#1a7f37' if r.holds else '#cf222e'}'>"
+            f"{'yes' if r.holds else 'no'}</td>"
             f"<td>{r.residual:.3g}</td><td>{esc(r.message)}</td></tr>"
             for r in self.results
         )
@@ -878,4 +911,3 @@ class GainReport:
             "lyapunov_stable": self.lyapunov_stable,
             "results": [r.to_dict() for r in self.results],
         }
-

@@ -213,7 +213,7 @@ def _parse_urdf(xml: str, source: str) -> _UrdfInfo:
 
 def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     x, w = np.polynomial.legendre.leggauss(k)
-    return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist()))
+    return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
 
 
 _GL12 = _gauss_legendre_01(12)
@@ -319,7 +319,7 @@ class Robot:
 
         # idx[i] = Pinocchio velocity index of our coordinate i.
         jid_of = {model.names[j]: j for j in range(1, model.njoints)}
-        kind_of = dict(zip(self.joint_names, kinds))
+        kind_of = dict(zip(self.joint_names, kinds, strict=False))
         self._idx = np.array([model.joints[jid_of[c]].idx_v for c in self.coordinate_names])
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
         # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
@@ -344,8 +344,10 @@ class Robot:
         for jname, spec in dict(springs or {}).items():
             if jname not in self.coordinate_names:
                 raise ActuationError(f"spring on unknown joint {jname!r}", self.joint_names)
-            sp = spec if isinstance(spec, Spring) else (
-                Spring(*spec) if isinstance(spec, (tuple, list)) else Spring(float(spec))
+            sp = (
+                spec
+                if isinstance(spec, Spring)
+                else (Spring(*spec) if isinstance(spec, (tuple, list)) else Spring(float(spec)))
             )
             sp = Spring(float(sp.stiffness), float(sp.rest))
             if not (math.isfinite(sp.stiffness) and math.isfinite(sp.rest)):
@@ -501,9 +503,7 @@ class Robot:
         if arr.ndim != 1 or arr.shape[0] != size:
             names = self.coordinate_names if size == self.n else None
             extra = f" (coordinates {names})" if names else ""
-            raise ConfigurationError(
-                f"{what} has shape {arr.shape}; expected ({size},){extra}"
-            )
+            raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({size},){extra}")
         if not np.all(np.isfinite(arr)):
             bad = [int(i) for i in np.flatnonzero(~np.isfinite(arr))]
             if size == self.n:
@@ -571,7 +571,7 @@ class Robot:
         lo = np.empty(self.n)
         hi = np.empty(self.n)
         jid_of = {self.model.names[j]: j for j in range(1, self.model.njoints)}
-        for i, (c, kind) in enumerate(zip(self.coordinate_names, self.joint_kinds)):
+        for i, (c, kind) in enumerate(zip(self.coordinate_names, self.joint_kinds, strict=False)):
             jm = self.model.joints[jid_of[c]]
             if kind == "continuous":
                 lo[i], hi[i] = -np.pi, np.pi
@@ -609,7 +609,9 @@ class Robot:
         """Coriolis matrix C(q, v) from Christoffel symbols (``pin.computeCoriolisMatrix``)."""
         q = self._check_vector(q)
         v = self._check_vector(v, "v")
-        C = pin.computeCoriolisMatrix(self.model, self.data, self._configuration(q), self._to_tangent(v))
+        C = pin.computeCoriolisMatrix(
+            self.model, self.data, self._configuration(q), self._to_tangent(v)
+        )
         return self._perm_matrix(np.array(C))
 
     def potential_energy(self, q: Any) -> float:
@@ -678,7 +680,11 @@ class Robot:
         if self._has_springs:
             gen_force = gen_force - self._k * (q - self._rest)
         qdd = pin.aba(
-            self.model, self.data, self._configuration(q), self._to_tangent(v), self._to_tangent(gen_force)
+            self.model,
+            self.data,
+            self._configuration(q),
+            self._to_tangent(v),
+            self._to_tangent(gen_force),
         )
         return np.array(self._from_tangent(qdd))
 
@@ -709,14 +715,18 @@ class Robot:
         """
         q_u = self._check_vector(np.atleast_1d(q_u), "q_u", self.s)
         zero = np.zeros(self.n)
-        return self.potential_energy(np.concatenate([q_u, np.zeros(self.m)])) - self.potential_energy(zero)
+        return self.potential_energy(
+            np.concatenate([q_u, np.zeros(self.m)])
+        ) - self.potential_energy(zero)
 
     def actuated_potential(self, q_a: Any) -> float:
         """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J], so that V_a(0) = 0 (see
         :meth:`unactuated_potential`)."""
         q_a = self._check_vector(np.atleast_1d(q_a), "q_a", self.m)
         zero = np.zeros(self.n)
-        return self.potential_energy(np.concatenate([np.zeros(self.s), q_a])) - self.potential_energy(zero)
+        return self.potential_energy(
+            np.concatenate([np.zeros(self.s), q_a])
+        ) - self.potential_energy(zero)
 
     def storage_functions(self, q: Any, v: Any) -> tuple[float, float]:
         """Storage functions (H_u, H_a) of Prop. 1, eq. newstofun1/2 [J].
@@ -799,7 +809,9 @@ class Robot:
                 raise URDFError("this robot was not built from a URDF: no visual geometry")
             try:
                 self._visual_model = pin.buildGeomFromUrdfString(
-                    self.model, self._urdf_xml, pin.GeometryType.VISUAL,
+                    self.model,
+                    self._urdf_xml,
+                    pin.GeometryType.VISUAL,
                     package_dirs=list(self._package_dirs),
                 )
             except Exception as exc:
@@ -828,7 +840,8 @@ class Robot:
             jname = self.coordinate_names[i]
             jid = jid_of[jname]
             child_frames = [
-                f.name for f in self.model.frames
+                f.name
+                for f in self.model.frames
                 if f.parentJoint == jid and f.type == pin.FrameType.BODY
             ]
             link = child_frames[0] if child_frames else "?"

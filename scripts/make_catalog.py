@@ -168,7 +168,8 @@ def render(entries: Sequence[Entry], samples: int, seed: int) -> str:
         "nq and nv are read from Pinocchio directly (with the free-flyer the loader adds).",
         "",
         "With a single actuated joint at the root of the tree, A2 always holds (moving the "
-        "first joint, attached to the fixed base, moves its subtree rigidly, which leaves M unchanged), so the verdict "
+        "first joint, attached to the fixed base, moves its subtree rigidly, which leaves M "
+        "unchanged), so the verdict "
         "turns on A3 (m_aa, the inertia seen by the first joint, constant), A4 and A6.",
         "",
         "## Counts",

@@ -15,7 +15,9 @@ CATALOG = REPO / "docs" / "catalog.md"
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("make_catalog", REPO / "scripts" / "make_catalog.py")
+    spec = importlib.util.spec_from_file_location(
+        "make_catalog", REPO / "scripts" / "make_catalog.py"
+    )
     module = importlib.util.module_from_spec(spec)
     assert spec.loader is not None
     sys.modules["make_catalog"] = module  # dataclasses resolve their module by name
@@ -46,7 +48,9 @@ def test_model_loads_or_is_rejected_with_a_library_error(name):
 
 
 def test_render_and_parse_round_trip():
-    entries = [make_catalog.catalog_entry(n) for n in ("double_pendulum", "cassie", "tiago_no_hand")]
+    entries = [
+        make_catalog.catalog_entry(n) for n in ("double_pendulum", "cassie", "tiago_no_hand")
+    ]
     text = make_catalog.render(entries, make_catalog.DEFAULT_SAMPLES, make_catalog.DEFAULT_SEED)
     assert make_catalog.parse_verdicts(text) == {e.name: e.verdict for e in entries}
     assert "- models: 3" in text and "- in class: 1" in text and "- rejected: 1" in text
@@ -59,8 +63,11 @@ def test_other_exceptions_are_reported_as_bugs(monkeypatch, tmp_path, capsys):
     monkeypatch.setattr(make_catalog.pp, "check_assumptions", broken)
     entry = make_catalog.catalog_entry("double_pendulum")
     assert entry.status == "bug" and entry.error == "RuntimeError" and entry.message == "boom"
-    monkeypatch.setattr(make_catalog.robots_loader, "ROBOTS",
-                        {"double_pendulum": robots_loader.ROBOTS["double_pendulum"]})
+    monkeypatch.setattr(
+        make_catalog.robots_loader,
+        "ROBOTS",
+        {"double_pendulum": robots_loader.ROBOTS["double_pendulum"]},
+    )
     out = tmp_path / "catalog.md"
     assert make_catalog.main(["--out", str(out), "--samples", "2"]) == 1
     assert "library bugs" in out.read_text(encoding="utf-8")

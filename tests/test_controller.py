@@ -71,7 +71,7 @@ def _bfS(robot, gains, q, v):
 
 
 def _bark0(robot, gains, q):
-    s, m = robot.s, robot.m
+    m = robot.m
     m_uu, m_au, m_aa = robot.mass_blocks(q)
     KD = np.asarray(gains.KD) * np.eye(m)
     mai = np.linalg.inv(m_aa)
@@ -123,8 +123,17 @@ def test_torque_raises_where_K_is_singular(incline):
 
 
 # ---------------------------------------------------------------------------- K and S
-@pytest.mark.parametrize("name", ["cart_pendulum_incline", "cart_pole", "inertia_wheel_pendulum",
-                                  "overhead_crane", "spherical_pendulum_puck", "two_mass_spring"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "cart_pendulum_incline",
+        "cart_pole",
+        "inertia_wheel_pendulum",
+        "overhead_crane",
+        "spherical_pendulum_puck",
+        "two_mass_spring",
+    ],
+)
 def test_generic_K_and_S_equal_eq_bark0_and_bfS(name):
     robot = pp.load_model(name)
     gains = _gains_for(robot)
@@ -133,7 +142,9 @@ def test_generic_K_and_S_equal_eq_bark0_and_bfS(name):
     for q, v in _states(robot, rng):
         K = ctrl.nonlinear_gain(q)
         K_ref = _bark0(robot, gains, q)
-        assert np.allclose(K, K_ref, rtol=TOL_IDENTITY, atol=TOL_IDENTITY * np.abs(K_ref).max()), name
+        assert np.allclose(K, K_ref, rtol=TOL_IDENTITY, atol=TOL_IDENTITY * np.abs(K_ref).max()), (
+            name
+        )
         S = ctrl.derivative_drift(q, v)
         S_ref = _bfS(robot, gains, q, v)
         scale = max(1.0, np.abs(S_ref).max())
@@ -141,7 +152,9 @@ def test_generic_K_and_S_equal_eq_bark0_and_bfS(name):
 
 
 @pytest.mark.parametrize("cancel", [True, False])
-@pytest.mark.parametrize("name", ["cart_pendulum_incline", "overhead_crane", "inertia_wheel_pendulum"])
+@pytest.mark.parametrize(
+    "name", ["cart_pendulum_incline", "overhead_crane", "inertia_wheel_pendulum"]
+)
 def test_exact_derivative_satisfies_the_pid_equation_along_the_dynamics(name, cancel):
     """k_e u + K_P y_d + K_I z1 + K_D dy_d/dt = 0 (eq. pidcon1) with dy_d/dt by central
     differences in time along the closed-loop flow: the law (eq. bark) is exact."""
@@ -198,11 +211,15 @@ def test_paper_sec62_S_is_the_prop4_drift(incline):
             + N * (-m_p * ell * sn * vu**2)
             + m_p**2 * ell**2 * g0 / (M_c + m_p) / mus * c * np.sin(qu)
         )
-        incline_terms = -g.ku * g.KD * N * (-(M_c + m_p) * g0 * np.sin(psi)) + g.ka * g.KD * g0 * np.sin(psi)
+        incline_terms = -g.ku * g.KD * N * (
+            -(M_c + m_p) * g0 * np.sin(psi)
+        ) + g.ka * g.KD * g0 * np.sin(psi)
         S_printed = -g.ku * g.KD * common + incline_terms
         q, v = np.array([qu, qa]), np.array([vu, va])
         assert c4.derivative_drift(q, v)[0] == pytest.approx(S_printed, rel=1e-9, abs=1e-9)
-        assert c3.derivative_drift(q, v)[0] == pytest.approx(-g.ku * g.KD * common, rel=1e-9, abs=1e-9)
+        assert c3.derivative_drift(q, v)[0] == pytest.approx(
+            -g.ku * g.KD * common, rel=1e-9, abs=1e-9
+        )
 
 
 def test_paper_sec62_VN_and_kappa(incline):
@@ -223,7 +240,8 @@ def test_paper_sec62_VN_and_kappa(incline):
 
 # ---------------------------------------------------------------------------- equilibrium
 def test_non_assignable_equilibrium_names_residual_and_nearest(incline):
-    with pytest.raises(pp.EquilibriumError, match=r"not an assignable.*\|grad V_u\(q_u\*\)\| = .*nearest assignable q_u\* = \[0") as exc:
+    pattern = r"not an assignable.*\|grad V_u\(q_u\*\)\| = .*nearest assignable q_u\* = \[0"
+    with pytest.raises(pp.EquilibriumError, match=pattern) as exc:
         pp.PIDPBC(incline, PAPER_GAINS, [0.2, 0.0])
     assert exc.value.nearest is not None and abs(exc.value.nearest[0]) < 1e-8
     assert exc.value.residual == pytest.approx(m_p * g0 * ell * np.sin(0.2), rel=1e-9)
@@ -269,13 +287,22 @@ def test_set_point_jump_matches_static_form(incline):
     new = [0.0, -0.3]
     jump = ctrl.integrator_jump(new)
     q = np.array([0.1, -0.2])
-    assert np.allclose(ctrl.integrator_from_q(q) + jump, ctrl.with_setpoint(new).integrator_from_q(q))
+    assert np.allclose(
+        ctrl.integrator_from_q(q) + jump, ctrl.with_setpoint(new).integrator_from_q(q)
+    )
     assert jump[0] == pytest.approx(-PAPER_GAINS.ka * (-0.3))
 
 
 # ---------------------------------------------------------------------------- Lyapunov terms
-@pytest.mark.parametrize("name", ["cart_pendulum_incline", "overhead_crane", "inertia_wheel_pendulum",
-                                  "spherical_pendulum_puck"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "cart_pendulum_incline",
+        "overhead_crane",
+        "inertia_wheel_pendulum",
+        "spherical_pendulum_puck",
+    ],
+)
 def test_Md_is_the_kinetic_part_of_U(name):
     """eq. rhs: 1/2 qdot^T M_d qdot = ke[ka H_a + ku (H_u - V_u)] + 1/2 |y_d|^2_KD."""
     robot = pp.load_model(name)
@@ -324,7 +351,7 @@ def test_check_gains_on_the_paper_example(incline):
 # ---------------------------------------------------------------------------- Sec. 6.1
 def _closed_loop_jacobian(ctrl, static=True, h=1e-6):
     robot = ctrl.robot
-    n, m = robot.n, robot.m
+    n = robot.n
 
     def f(x):
         q, v = x[:n], x[n : 2 * n]
@@ -335,7 +362,9 @@ def _closed_loop_jacobian(ctrl, static=True, h=1e-6):
         tau = ctrl.torque(q, v, z1)
         return np.concatenate([v, robot.forward_dynamics(q, v, tau), ctrl.y_d(q, v)])
 
-    x0 = np.concatenate([ctrl.q_star, np.zeros(n)] + ([] if static else [ctrl.initial_integrator(ctrl.q_star)]))
+    x0 = np.concatenate(
+        [ctrl.q_star, np.zeros(n)] + ([] if static else [ctrl.initial_integrator(ctrl.q_star)])
+    )
     J = np.empty((x0.size, x0.size))
     for i in range(x0.size):
         e = np.zeros(x0.size)
@@ -432,7 +461,9 @@ def test_sec61_linear_lyapunov_matrix(incline):
 
 # ---------------------------------------------------------------------------- filtered derivative
 def test_filtered_derivative_law_and_rates(incline):
-    ctrl = pp.PIDPBC(incline, PAPER_GAINS, [0.0, 0.0], derivative="filtered", derivative_filter=(40.0, 60.0))
+    ctrl = pp.PIDPBC(
+        incline, PAPER_GAINS, [0.0, 0.0], derivative="filtered", derivative_filter=(40.0, 60.0)
+    )
     q, v, z1, z2 = np.array([0.1, 0.2]), np.array([0.3, -0.1]), np.array([0.05]), np.array([0.2])
     yd = ctrl.y_d(q, v)
     g = PAPER_GAINS
@@ -461,8 +492,9 @@ def test_bad_state_input_is_named(incline):
 
 # ---------------------------------------------------------------------------- kernels
 @pytest.mark.parametrize("cancel", [True, False])
-@pytest.mark.parametrize("name", ["cart_pendulum_incline", "overhead_crane", "inertia_wheel_pendulum",
-                                  "two_mass_spring"])
+@pytest.mark.parametrize(
+    "name", ["cart_pendulum_incline", "overhead_crane", "inertia_wheel_pendulum", "two_mass_spring"]
+)
 def test_compiled_and_numpy_kernels_agree(name, cancel):
     robot = pp.load_model(name)
     ctrl = pp.PIDPBC(robot, _gains_for(robot), _equilibrium(robot), cancel_potential=cancel)
@@ -481,7 +513,9 @@ def test_compiled_and_numpy_kernels_agree(name, cancel):
 def test_filter_condition_holds_when_K_and_ke_share_their_sign():
     crane = pp.load_model("overhead_crane")
     gains = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
-    ctrl = pp.PIDPBC(crane, gains, np.zeros(4), derivative="filtered", derivative_filter=(200.0, 200.0))
+    ctrl = pp.PIDPBC(
+        crane, gains, np.zeros(4), derivative="filtered", derivative_filter=(200.0, 200.0)
+    )
     report = ctrl.check_gains(samples=32)
     assert report["filter"].holds and report["filter"].residual > 0.1, report["filter"].message
 

@@ -237,7 +237,7 @@ def test_sweep_overlays_one_line_per_trajectory(incline):
     for i, ax in enumerate(fig.axes):
         lines = data_lines(ax, f"q[{i}]")
         assert [ln.get_label() for ln in lines] == labels
-        for ln, tr in zip(lines, trajs):
+        for ln, tr in zip(lines, trajs, strict=False):
             np.testing.assert_allclose(ln.get_ydata(), tr.q[:, i], atol=DATA_TOL)
         assert len({ln.get_color() for ln in lines}) == 3, "each trajectory its own colour"
         assert len(data_lines(ax, f"q_star[{i}]")) == 1, "a shared set point is drawn once"
@@ -458,7 +458,7 @@ def test_static_html_holds_geometry_and_animation_matching_kinematics(traj, incl
     for k in (0, 7, frames - 1):
         t_k = traj.t[0] + k / fps
         q_k = np.array([np.interp(t_k, traj.t, traj.q[:, i]) for i in range(incline.n)])
-        for path, M in zip(visual_paths(incline), placements(incline, q_k)):
+        for path, M in zip(visual_paths(incline), placements(incline, q_k), strict=False):
             clip = clips[path]
             assert clip["fps"] == fps
             tracks = {tr["name"]: tr for tr in clip["tracks"]}
@@ -492,6 +492,7 @@ def test_static_pose_of_a_robot(double_pendulum):
         double_pendulum.visual_model.geometryObjects,
         visual_paths(double_pendulum),
         placements(double_pendulum, q),
+        strict=False,
     ):
         matrix = np.array(transforms[path]).reshape(4, 4).T  # column-major on the wire
         expected = M.homogeneous.copy()
@@ -506,7 +507,7 @@ def test_continuous_joints_animate_through_their_configuration(tmp_path):
     (anim,) = by_type(decode_commands(html), "set_animation")
     clips = {a["path"]: a["clip"] for a in anim["animations"]}
     q_end = traj.q[-1]
-    for path, M in zip(visual_paths(robot), placements(robot, q_end)):
+    for path, M in zip(visual_paths(robot), placements(robot, q_end), strict=False):
         pos = {tr["name"]: tr for tr in clips[path]["tracks"]}[".position"]["keys"][-1]
         np.testing.assert_allclose(pos["value"], M.translation, atol=1e-6)
 
@@ -514,13 +515,13 @@ def test_continuous_joints_animate_through_their_configuration(tmp_path):
 def _visual_corners(robot: pp.Robot, qs: np.ndarray) -> np.ndarray:
     pts = []
     for q in qs:
-        for g, M in zip(robot.visual_model.geometryObjects, placements(robot, q)):
+        for g, M in zip(robot.visual_model.geometryObjects, placements(robot, q), strict=False):
             if g.parentJoint == 0:
                 continue
             geom = g.geometry
             geom.computeLocalAABB()
             lo, hi = np.asarray(geom.aabb_local.min_), np.asarray(geom.aabb_local.max_)
-            for c in np.array(np.meshgrid(*zip(lo, hi))).reshape(3, -1).T:
+            for c in np.array(np.meshgrid(*zip(lo, hi, strict=False))).reshape(3, -1).T:
                 pts.append(M.act(c * np.asarray(g.meshScale)))
     return np.array(pts)
 
@@ -653,7 +654,10 @@ def test_play_runs_at_the_requested_rate_and_ends_on_the_last_pose(server_viewer
     t_last = traj.t[0] + frames * rate / fps
     q_last = [np.interp(t_last, traj.t, traj.q[:, i]) for i in range(incline.n)]
     for g, path, M in zip(
-        incline.visual_model.geometryObjects, visual_paths(incline), placements(incline, q_last)
+        incline.visual_model.geometryObjects,
+        visual_paths(incline),
+        placements(incline, q_last),
+        strict=False,
     ):
         expected = M.homogeneous.copy()
         expected[:3, :3] *= np.asarray(g.meshScale)

@@ -826,7 +826,7 @@ def play(
         viz.viewer.wait()
     for _ in range(max(int(repeat), 1)):
         start = time.perf_counter()
-        for tk, qk in zip(frame_t, frame_q):
+        for tk, qk in zip(frame_t, frame_q, strict=False):
             delay = start + (tk - frame_t[0]) / rate - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)

@@ -214,7 +214,7 @@ def _items(
         status = getattr(tr, "status", "success")
         if isinstance(status, str) and status != "success":
             names[k] += f" ({status})"
-    return [_Item(tr, lb, c) for tr, lb, c in zip(trajs, names, colors)], layout
+    return [_Item(tr, lb, c) for tr, lb, c in zip(trajs, names, colors, strict=False)], layout
 
 
 def _switch_indices(traj: Any) -> np.ndarray:
