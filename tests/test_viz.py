@@ -177,7 +177,7 @@ def test_positions_in_degrees_scale_only_angles(traj, incline):
         (line,) = data_lines(ax, f"q[{i}]")
         np.testing.assert_allclose(line.get_ydata(), traj.q[:, i] * scale, atol=DATA_TOL)
         assert ("[deg]" if angular else "[m]") in ax.get_ylabel()
-    with pytest.raises(ValueError, match="'rad' or 'deg'"):
+    with pytest.raises(pp.ConfigurationError, match="'rad' or 'deg'"):
         plots.plot_positions(traj, angles="grad")
 
 
@@ -268,13 +268,13 @@ def test_sweep_marks_failed_runs_and_rejects_bad_arguments(incline, crane):
     fig = plots.plot_sweep([ok, bad], ["a", "b"], quantity="input")
     labels = [ln.get_label() for ln in data_lines(fig.axes[0], "u[0]")]
     assert labels == ["a", "b (singular_gain)"]
-    with pytest.raises(ValueError, match="2 labels for 3 trajectories"):
+    with pytest.raises(pp.ConfigurationError, match="2 labels for 3 trajectories"):
         plots.plot_sweep([ok, ok, ok], ["a", "b"])
-    with pytest.raises(ValueError, match="quantity"):
+    with pytest.raises(pp.ConfigurationError, match="quantity"):
         plots.plot_sweep([ok], ["a"], quantity="torques")
-    with pytest.raises(ValueError, match=r"\(s, m\)"):
+    with pytest.raises(pp.ConfigurationError, match=r"\(s, m\)"):
         plots.plot_sweep([ok, make_trajectory(crane)])
-    with pytest.raises(ValueError, match="no trajectory"):
+    with pytest.raises(pp.ConfigurationError, match="no trajectory"):
         plots.plot_sweep([])
 
 
@@ -562,24 +562,24 @@ def test_camera_commands_move_the_scene_to_the_orbit_centre(traj, incline):
     np.testing.assert_allclose(props[(cam, "position")], [0.0, 0.5, 2.0], atol=1e-12)
     assert props[(cam, "fov")] == 25.0
     assert props[("/Grid", "visible")] is False
-    with pytest.raises(ValueError, match="coincides"):
+    with pytest.raises(pp.ConfigurationError, match="coincides"):
         vm.CameraView((0, 0, 0), (0, 0, 0))
-    with pytest.raises(ValueError, match="camera must be"):
+    with pytest.raises(pp.ConfigurationError, match="camera must be"):
         vm.static_html(traj, camera="top")
 
 
 def test_html_arguments_are_checked(traj, incline):
-    with pytest.raises(ValueError, match="fps"):
+    with pytest.raises(pp.ConfigurationError, match="fps"):
         vm.static_html(traj, fps=0)
-    with pytest.raises(ValueError, match="rate"):
+    with pytest.raises(pp.ConfigurationError, match="rate"):
         vm.static_html(traj, rate=-1.0)
     backwards = make_trajectory(incline)
     backwards.t = backwards.t[::-1].copy()
-    with pytest.raises(ValueError, match="non-decreasing"):
+    with pytest.raises(pp.ConfigurationError, match="non-decreasing"):
         vm.static_html(backwards)
     orphan = make_trajectory(incline)
     orphan.controller = None
-    with pytest.raises(ValueError, match="robot="):
+    with pytest.raises(pp.ConfigurationError, match="robot="):
         vm.static_html(orphan)
     assert by_type(decode_commands(vm.static_html(orphan, robot=incline)), "set_animation")
 

@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ConfigurationError
+
 __all__ = [
     "plot_input",
     "plot_lyapunov",
@@ -114,7 +116,9 @@ def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
         return None
     arr = np.asarray(value, dtype=float)
     if arr.ndim != ndim:
-        raise ValueError(f"trajectory field {field!r} has {arr.ndim} dimensions; expected {ndim}")
+        raise ConfigurationError(
+            f"trajectory field {field!r} has {arr.ndim} dimensions; expected {ndim}"
+        )
     return arr
 
 
@@ -122,9 +126,11 @@ def _layout(traj: Any, robot: Any = None) -> _Layout:
     q = _array(traj, "q", 2)
     t = _array(traj, "t", 1)
     if q is None or t is None:
-        raise ValueError("a trajectory needs fields t (N,) and q (N, n)")
+        raise ConfigurationError("a trajectory needs fields t (N,) and q (N, n)")
     if q.shape[0] != t.shape[0]:
-        raise ValueError(f"q has {q.shape[0]} rows; expected {t.shape[0]} (one per time in t)")
+        raise ConfigurationError(
+            f"q has {q.shape[0]} rows; expected {t.shape[0]} (one per time in t)"
+        )
     n = q.shape[1]
     if robot is None:
         robot = getattr(getattr(traj, "controller", None), "robot", None)
@@ -144,9 +150,11 @@ def _layout(traj: Any, robot: Any = None) -> _Layout:
     elif u is not None:
         m = u.shape[1]
     else:
-        raise ValueError("cannot tell the actuated coordinates: the trajectory has no u or tau")
+        raise ConfigurationError(
+            "cannot tell the actuated coordinates: the trajectory has no u or tau"
+        )
     if not 0 < m < n:
-        raise ValueError(f"{m} actuated of {n} coordinates: expected 0 < m < n")
+        raise ConfigurationError(f"{m} actuated of {n} coordinates: expected 0 < m < n")
     return _Layout(names, kinds, n - m, m)
 
 
@@ -174,7 +182,7 @@ def _force_unit(layout: _Layout, i: int) -> str:
 
 def _check_angles(angles: str) -> None:
     if angles not in ("rad", "deg"):
-        raise ValueError(f"angles must be 'rad' or 'deg', got {angles!r}")
+        raise ConfigurationError(f"angles must be 'rad' or 'deg', got {angles!r}")
 
 
 @dataclass(frozen=True)
@@ -189,14 +197,14 @@ def _items(
 ) -> tuple[list[_Item], _Layout]:
     trajs = list(trajs)
     if not trajs:
-        raise ValueError("no trajectory to plot")
+        raise ConfigurationError("no trajectory to plot")
     if labels is not None and len(labels) != len(trajs):
-        raise ValueError(f"{len(labels)} labels for {len(trajs)} trajectories")
+        raise ConfigurationError(f"{len(labels)} labels for {len(trajs)} trajectories")
     layout = _layout(trajs[0], robot)
     for k, tr in enumerate(trajs[1:], start=1):
         other = _layout(tr, robot)
         if (other.s, other.m) != (layout.s, layout.m):
-            raise ValueError(
+            raise ConfigurationError(
                 f"trajectory {k} has (s, m) = ({other.s}, {other.m}); expected "
                 f"({layout.s}, {layout.m}) like trajectory 0"
             )
@@ -323,7 +331,7 @@ def _gain_series(traj: Any, m: int) -> tuple[np.ndarray, str]:
     det = getattr(traj, "det_K", None)
     if det is None:
         if K is None:
-            raise ValueError("the trajectory has neither K nor det_K")
+            raise ConfigurationError("the trajectory has neither K nor det_K")
         det = np.linalg.det(np.asarray(K, dtype=float))
     return np.asarray(det, dtype=float).reshape(-1), r"$\det K(q_u)$"
 
@@ -338,7 +346,7 @@ def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -
             t = np.asarray(it.traj.t, dtype=float)
             u = _array(it.traj, "u", 2)
             if u is None:
-                raise ValueError("the trajectory has no input u")
+                raise ConfigurationError("the trajectory has no input u")
             ax.plot(t, u[:, j], color=it.color, label=it.label or f"$u{sub}$", gid=f"u[{j}]")
             tau = _array(it.traj, "tau", 2)
             if show_tau and tau is not None:
@@ -551,7 +559,7 @@ def plot_lyapunov(
     """
     items, _ = _items([traj], None, robot)
     if _array(traj, "H_d", 1) is None and _array(traj, "U", 1) is None:
-        raise ValueError("the trajectory has neither H_d nor U")
+        raise ConfigurationError("the trajectory has neither H_d nor U")
     fig = _figure(7.0, 3.6)
     axes = _draw_lyapunov(fig, items, rtol, atol)
     _finish(axes, items, title, fig)
@@ -579,9 +587,7 @@ def plot_trajectory(
     """
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
-    has_lyap = lyapunov and (
-        _array(traj, "H_d", 1) is not None or _array(traj, "U", 1) is not None
-    )
+    has_lyap = lyapunov and (_array(traj, "H_d", 1) is not None or _array(traj, "U", 1) is not None)
     ncol = 4 if has_lyap else 3
     rows = max(layout.n, layout.m + 1)
     fig = _figure(4.2 * ncol, 1.0 + 1.7 * rows)
@@ -627,7 +633,9 @@ def plot_sweep(
     """
     _check_angles(angles)
     if quantity not in (*_QUANTITIES, "all"):
-        raise ValueError(f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}")
+        raise ConfigurationError(
+            f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}"
+        )
     items, layout = _items(trajs, labels, robot)
     if quantity == "all":
         rows = max(layout.n, layout.m + 1)
