@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import PidPbcError
+from ..errors import ConfigurationError, PidPbcError
 
 __all__ = [
     "CameraView",
@@ -61,9 +61,8 @@ class MeshcatUnavailable(PidPbcError, ImportError):
     """meshcat (or Pinocchio's MeshCat visualiser) cannot be imported."""
 
     def __init__(self, cause: BaseException | None = None) -> None:
-        msg = (
-            "3-D playback needs the 'meshcat' package: pip install meshcat"
-            + (f" (import failed: {cause})" if cause is not None else "")
+        msg = "3-D playback needs the 'meshcat' package: pip install meshcat" + (
+            f" (import failed: {cause})" if cause is not None else ""
         )
         super().__init__(msg)
 
@@ -318,13 +317,15 @@ class CameraView:
         target = tuple(float(x) for x in np.asarray(self.target, dtype=float).reshape(-1))
         position = tuple(float(x) for x in np.asarray(self.position, dtype=float).reshape(-1))
         if len(target) != 3 or len(position) != 3:
-            raise ValueError("a CameraView needs a 3-vector target and a 3-vector position")
+            raise ConfigurationError("a CameraView needs a 3-vector target and a 3-vector position")
         if not all(math.isfinite(x) for x in target + position):
-            raise ValueError(f"camera target and position must be finite, got {target}, {position}")
+            raise ConfigurationError(
+                f"camera target and position must be finite, got {target}, {position}"
+            )
         if np.allclose(target, position):
-            raise ValueError("the camera position coincides with its target")
+            raise ConfigurationError("the camera position coincides with its target")
         if self.fov_deg is not None and not (0.0 < float(self.fov_deg) < 180.0):
-            raise ValueError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+            raise ConfigurationError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
         object.__setattr__(self, "target", target)
         object.__setattr__(self, "position", position)
         if self.fov_deg is not None:
@@ -394,6 +395,7 @@ def _motion_boxes(robot: Any, qs: np.ndarray, max_frames: int = 200) -> tuple[An
             M = gdata.oMg[k]
             world = corners @ np.asarray(M.rotation).T + np.asarray(M.translation)
             (moving if g.parentJoint != 0 else static).append(world)
+
     def bounds(points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
         if not points:
             return None
@@ -468,10 +470,10 @@ def fit_camera(
         The :class:`CameraView`.
     """
     if axis not in ("auto", "x", "y"):
-        raise ValueError(f"axis must be 'auto', 'x' or 'y', got {axis!r}")
+        raise ConfigurationError(f"axis must be 'auto', 'x' or 'y', got {axis!r}")
     qs = np.atleast_2d(np.asarray(qs, dtype=float))
     if qs.shape[1] != robot.n:
-        raise ValueError(f"configurations have {qs.shape[1]} entries; expected {robot.n}")
+        raise ConfigurationError(f"configurations have {qs.shape[1]} entries; expected {robot.n}")
     moving, static = _motion_boxes(robot, qs)
     box = moving or static
     if box is None:
@@ -502,7 +504,7 @@ def _robot_of(traj_or_robot: Any, robot: Any = None) -> tuple[Any, Any]:
     if robot is None:
         robot = getattr(getattr(traj_or_robot, "controller", None), "robot", None)
     if robot is None:
-        raise ValueError(
+        raise ConfigurationError(
             f"cannot tell which robot moves in this {type(traj_or_robot).__name__}: it has no "
             ".controller.robot (e.g. after Trajectory.load_npz); pass robot=..."
         )
@@ -515,9 +517,9 @@ def _samples(
     """Frame times on the simulation clock [s] and configurations (K, n), ``fps`` per second
     of playback (so one frame per ``rate / fps`` seconds of simulated time)."""
     if not (fps > 0 and math.isfinite(fps)):
-        raise ValueError(f"fps must be positive, got {fps}")
+        raise ConfigurationError(f"fps must be positive, got {fps}")
     if not (rate > 0 and math.isfinite(rate)):
-        raise ValueError(f"rate must be positive, got {rate}")
+        raise ConfigurationError(f"rate must be positive, got {rate}")
     if traj is not None:
         times = np.asarray(traj.t, dtype=float)
         qs = np.asarray(traj.q, dtype=float)
@@ -527,12 +529,12 @@ def _samples(
             np.arange(len(qs)) / fps * rate if t is None else np.asarray(t, dtype=float).reshape(-1)
         )
     if qs.ndim != 2 or qs.shape[1] != robot.n:
-        raise ValueError(f"configurations have shape {qs.shape}; expected (N, {robot.n})")
+        raise ConfigurationError(f"configurations have shape {qs.shape}; expected (N, {robot.n})")
     if times.shape != (len(qs),):
-        raise ValueError(f"{times.size} times for {len(qs)} configurations")
+        raise ConfigurationError(f"{times.size} times for {len(qs)} configurations")
     if len(qs) > 1:
         if np.any(np.diff(times) < 0):
-            raise ValueError("times must be non-decreasing")
+            raise ConfigurationError("times must be non-decreasing")
         # a set-point change holds two samples at one instant; q is continuous there
         keep = np.append(np.diff(times) > 0, True)
         times, qs = times[keep], qs[keep]
@@ -570,7 +572,7 @@ def _camera(robot: Any, qs: np.ndarray, camera: Any) -> CameraView | None:
         return camera
     if isinstance(camera, dict):
         return CameraView(camera["target"], camera["position"], camera.get("fov_deg"))
-    raise ValueError(
+    raise ConfigurationError(
         f"camera must be 'auto', 'default', a CameraView or a dict(target=, position=); "
         f"got {camera!r}"
     )
@@ -610,7 +612,7 @@ def static_html(
         if start_time is not None:
             start = float(start_time)
             if not math.isfinite(start):
-                raise ValueError(f"start_time must be finite, got {start_time}")
+                raise ConfigurationError(f"start_time must be finite, got {start_time}")
             # seconds of playback: simulated time from the first frame, divided by rate
             seek = min(max((start - frame_t[0]) / rate, 0.0), duration)
             after = _seek_js(seek, bool(play))
