@@ -658,7 +658,7 @@ class PIDPBC:
         )
 
     # ------------------------------------------------------------------ gain conditions
-    def check_gains(self, samples: int = 256, domain: Any = None, seed: int = 0) -> Any:
+    def check_gains(self, samples: int = 256, domain: Any = None, seed: int = 0) -> GainReport:
         """Check A5, A7 and the sign condition of Lemma 1 on seeded samples of a domain.
 
         * **A5**: det K(q_u) keeps one sign and stays away from 0: residual
@@ -678,7 +678,7 @@ class PIDPBC:
           positive real parts, which the Sec. 6.2 gains (K < 0 < k_e) violate at every
           bandwidth. A5 is reported but not required.
 
-        Returns an :class:`~pidpbc_pin.AssumptionReport` (same form as the checker's).
+        Returns a :class:`GainReport` (the same form as the checker's report).
         """
         from .assumptions import AssumptionResult, _check_samples, _check_seed, _resolve_domain
 
