@@ -44,6 +44,7 @@ _LAZY = {
     "load_model": "models",
     "bundled_models": "models",
     "Gains": "controller",
+    "GainReport": "controller",
     "PIDPBC": "controller",
 }
 
@@ -54,6 +55,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "ConfigurationError",
     "EquilibriumError",
     "GainError",
+    "GainReport",
     "Gains",
     "NotInClassError",
     "PIDPBC",

@@ -48,7 +48,7 @@ from . import _kernels
 from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError
 from .robot import Robot
 
-__all__ = ["EQUILIBRIUM_TOLERANCE", "Gains", "PIDPBC"]
+__all__ = ["EQUILIBRIUM_TOLERANCE", "GainReport", "Gains", "PIDPBC", "SINGULAR_GAIN_TOLERANCE"]
 
 #: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. nabvu1).
 EQUILIBRIUM_TOLERANCE = 1e-8
