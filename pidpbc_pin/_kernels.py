@@ -17,14 +17,63 @@ Given M (upper triangle as ``pin.crba`` leaves it), C, grad V and the state, it 
 
 Small-matrix NumPy calls cost about a microsecond each, several times the Pinocchio calls
 of a 2-DOF robot; when Numba is installed (``pip install pidpbc_pin[fast]``) the same
-function is compiled (:data:`HAVE_NUMBA`). Both paths are tested to agree.
+algorithm is compiled (:data:`HAVE_NUMBA`, ``torque_exact_compiled``). The NumPy functions
+:func:`gain_numpy` and :func:`drift_numpy` also serve ``PIDPBC.nonlinear_gain`` and
+``PIDPBC.derivative_drift``; both paths are tested to agree.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["HAVE_NUMBA", "pack", "torque_exact", "torque_exact_numpy"]
+__all__ = [
+    "HAVE_NUMBA",
+    "drift_numpy",
+    "gain_numpy",
+    "pack",
+    "torque_exact_compiled",
+    "torque_exact_numpy",
+]
+
+
+def gain_numpy(
+    M: np.ndarray, X: np.ndarray, s: int, ke: float, ka: float, ku: float, KD: np.ndarray
+) -> np.ndarray:
+    """K(q_u) = k_e I + K_D Gamma M^-1 G (eq. bark0), M in the paper's order, X = m_aa^-1 m_au."""
+    m = M.shape[0] - s
+    Y = np.linalg.solve(M, np.vstack([np.zeros((s, m)), np.eye(m)]))  # M^-1 G
+    GY = (ka - ku) * (X @ Y[:s]) + ka * Y[s:]
+    return ke * np.eye(m) + KD @ GY
+
+
+def drift_numpy(
+    M: np.ndarray,
+    C: np.ndarray,
+    grad_V: np.ndarray,
+    X: np.ndarray,
+    v: np.ndarray,
+    s: int,
+    ka: float,
+    ku: float,
+    KD: np.ndarray,
+    cancel: bool,
+) -> np.ndarray:
+    """S = K_D (Gamma qdd_0 + Gammadot qdot) (eq. bfS, or its Prop. 4 counterpart).
+
+    qdd_0 is the acceleration with u = 0: with cancellation tau = grad V_a, so the actuated
+    rows of grad V drop out; without, the whole grad V acts.
+    """
+    r = -C @ v
+    if cancel:
+        r[:s] -= grad_V[:s]
+    else:
+        r -= grad_V
+    qdd0 = np.linalg.solve(M, r)
+    Mdot = C + C.T
+    # d/dt (m_aa^-1 m_au) = m_aa^-1 (mdot_au - mdot_aa m_aa^-1 m_au)
+    Xdot = np.linalg.solve(M[s:, s:], Mdot[s:, :s] - Mdot[s:, s:] @ X)
+    Gam_qdd0 = (ka - ku) * (X @ qdd0[:s]) + ka * qdd0[s:]
+    return KD @ (Gam_qdd0 + (ka - ku) * (Xdot @ v[:s]))
 
 
 def torque_exact_numpy(
@@ -44,36 +93,20 @@ def torque_exact_numpy(
     KD: np.ndarray,
     cancel: bool,
 ) -> tuple[np.ndarray, float, np.ndarray]:
-    """(tau, det K, y_d) of the exact-derivative law.
+    """(tau, det K, y_d) of the exact-derivative law, from :func:`gain_numpy` and
+    :func:`drift_numpy`.
 
     ``M_upper``, ``C`` and ``g_pin`` are Pinocchio's (its velocity order); ``idx[i]`` is the
     Pinocchio index of the paper's coordinate i; ``spring_grad`` and ``v`` are in the paper's
     order.
     """
-    n = M_upper.shape[0]
-    m = n - s
     M = np.triu(M_upper) + np.triu(M_upper, 1).T
     M = M[np.ix_(idx, idx)]
     C = C[np.ix_(idx, idx)]
     grad_V = g_pin[idx] + spring_grad
-    m_aa = M[s:, s:]
-    R = np.zeros((n, m + 1))
-    R[s:, :m] = np.eye(m)
-    r = -C @ v
-    if cancel:
-        r[:s] -= grad_V[:s]
-    else:
-        r -= grad_V
-    R[:, m] = r
-    Y = np.linalg.solve(M, R)
-    Mdot = C + C.T
-    # one solve with m_aa for X and the numerator of Xdot
-    W = np.linalg.solve(m_aa, np.hstack([M[s:, :s], Mdot[s:, :s]]))
-    X = W[:, :s]
-    Xdot = W[:, s:] - np.linalg.solve(m_aa, Mdot[s:, s:] @ X)
-    GY = (ka - ku) * (X @ Y[:s]) + ka * Y[s:]
-    K = ke * np.eye(m) + KD @ GY[:, :m]
-    S = KD @ (GY[:, m] + (ka - ku) * (Xdot @ v[:s]))
+    X = np.linalg.solve(M[s:, s:], M[s:, :s])
+    K = gain_numpy(M, X, s, ke, ka, ku, KD)
+    S = drift_numpy(M, C, grad_V, X, v, s, ka, ku, KD, cancel)
     yd = (ka - ku) * (X @ v[:s]) + ka * v[s:]
     detK = float(np.linalg.det(K))
     u = np.linalg.solve(K, -KP @ yd - KI @ z1 - S)
@@ -247,7 +280,7 @@ try:  # pragma: no cover - exercised when numba is installed
         )
 
     HAVE_NUMBA = True
-    #: the compiled kernel with the packed signature of :func:`torque_exact`, or None
+    #: the compiled kernel, called with the (params, gains) of :func:`pack`; None without Numba
     torque_exact_compiled = _torque_exact_packed
 except ImportError:  # pragma: no cover - the plain NumPy path
     HAVE_NUMBA = False
@@ -264,43 +297,10 @@ def pack(
     KI: np.ndarray,
     KD: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(params, gains) arrays for :func:`torque_exact` (few arguments: fast dispatch)."""
+    """(params, gains) arrays for ``torque_exact_compiled`` (few arguments: fast dispatch).
+
+    ``params = [s, cancel, ke, ka, ku]`` and ``gains = [KP, KI, KD]``.
+    """
     params = np.array([s, 1.0 if cancel else 0.0, ke, ka, ku], dtype=float)
     gains = np.ascontiguousarray(np.stack([KP, KI, KD]).astype(float))
     return params, gains
-
-
-def torque_exact(
-    M_upper: np.ndarray,
-    C: np.ndarray,
-    g_pin: np.ndarray,
-    spring_grad: np.ndarray,
-    idx: np.ndarray,
-    v: np.ndarray,
-    z1: np.ndarray,
-    params: np.ndarray,
-    gains: np.ndarray,
-) -> tuple[np.ndarray, float, np.ndarray]:
-    """(tau, det K, y_d): compiled when Numba is available, else :func:`torque_exact_numpy`.
-
-    ``params = [s, cancel, ke, ka, ku]`` and ``gains = [KP, KI, KD]`` come from :func:`pack`.
-    """
-    if HAVE_NUMBA:
-        return _torque_exact_packed(M_upper, C, g_pin, spring_grad, idx, v, z1, params, gains)
-    return torque_exact_numpy(
-        M_upper,
-        C,
-        g_pin,
-        spring_grad,
-        idx,
-        v,
-        z1,
-        int(params[0]),
-        params[2],
-        params[3],
-        params[4],
-        gains[0],
-        gains[1],
-        gains[2],
-        bool(params[1]),
-    )

@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import html
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -154,6 +154,17 @@ def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
     return text
 
 
+def domain_text(
+    names: Sequence[str], domain: tuple[np.ndarray, np.ndarray], limit: int | None = None
+) -> str:
+    """``"q1 in [lo, hi], ..."`` for a sampling box; at most ``limit`` coordinates listed."""
+    lo, hi = domain
+    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, lo, hi, strict=False)]
+    if limit is not None and len(parts) > limit:
+        parts = parts[:limit] + [f"... ({len(names)} coordinates)"]
+    return ", ".join(parts)
+
+
 @dataclass(frozen=True, repr=False)
 class AssumptionReport:
     """The results of :func:`check_assumptions` for one robot.
@@ -225,14 +236,7 @@ class AssumptionReport:
 
     # ------------------------------------------------------------------ rendering
     def _domain_text(self, limit: int = 6) -> str:
-        lo, hi = self.domain
-        parts = [
-            f"{c} in [{a:.4g}, {b:.4g}]"
-            for c, a, b in zip(self.coordinate_names, lo, hi, strict=False)
-        ]
-        if len(parts) > limit:
-            parts = parts[:limit] + [f"... ({len(self.coordinate_names)} coordinates)"]
-        return ", ".join(parts)
+        return domain_text(self.coordinate_names, self.domain, limit)
 
     def _footer(self) -> str:
         verdict = (

@@ -239,7 +239,6 @@ class PIDPBC:
         else:
             self._z1_eq = -gains.ke * np.linalg.solve(self.KI, self._s_a)
         self._z1_eq.setflags(write=False)
-        self._G = np.vstack([np.zeros((s, m)), np.eye(m)])
         self._zero_n = np.zeros(n)
         self._det_floor = SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m
         self._kparams, self._kgains = _kernels.pack(
@@ -341,10 +340,6 @@ class PIDPBC:
         X = self.robot.coupling_matrix(q)
         return self._gamma(X) @ v
 
-    def _K(self, M: np.ndarray, X: np.ndarray) -> np.ndarray:
-        Minv_G = np.linalg.solve(M, self._G)
-        return self.gains.ke * np.eye(self._m) + self.KD @ (self._gamma(X) @ Minv_G)
-
     def nonlinear_gain(self, q: Any) -> np.ndarray:
         """K(q_u) of eq. bark0, (m, m).
 
@@ -359,39 +354,22 @@ class PIDPBC:
         M = self.robot.mass_matrix(q)
         s = self._s
         X = np.linalg.solve(M[s:, s:], M[s:, :s])
-        return self._K(M, X)
+        g = self.gains
+        return _kernels.gain_numpy(M, X, s, g.ke, g.ka, g.ku, self.KD)
 
     def det_gain(self, q: Any) -> float:
         """det K(q_u): A5 asks it to stay away from 0."""
         return float(np.linalg.det(self.nonlinear_gain(q)))
 
-    def _drift(self, q: np.ndarray, v: np.ndarray, t: _Terms) -> tuple[np.ndarray, np.ndarray]:
-        """(S, Gamma) at the state: S of eq. bfS (or its Prop. 4 counterpart)."""
-        s = self._s
-        g = self.gains
-        # acceleration with u = 0: with cancellation tau = grad V_a, so the actuated rows of
-        # grad V drop out; without, the whole grad V acts.
-        rhs = -t.C @ v
-        if self.cancel_potential:
-            rhs[:s] -= t.grad_V[:s]
-        else:
-            rhs -= t.grad_V
-        qdd0 = np.linalg.solve(t.M, rhs)
-        Gam = self._gamma(t.X)
-        Mdot = t.C + t.C.T
-        m_aa = t.M[s:, s:]
-        # d/dt (m_aa^-1 m_au) = m_aa^-1 (mdot_au - mdot_aa m_aa^-1 m_au)
-        Xdot = np.linalg.solve(m_aa, Mdot[s:, :s] - Mdot[s:, s:] @ t.X)
-        Gdot_v = (g.ka - g.ku) * (Xdot @ v[:s])
-        S = self.KD @ (Gam @ qdd0 + Gdot_v)
-        return S, Gam
-
     def derivative_drift(self, q: Any, v: Any) -> np.ndarray:
         """S(q, qdot) of eq. bfS: the part of K_D dy_d/dt that does not depend on u, (m,)."""
         q = self.robot._check_vector(q)
         v = self.robot._check_vector(v, "v")
-        S, _ = self._drift(q, v, self._terms(q, v))
-        return S
+        t = self._terms(q, v)
+        g = self.gains
+        return _kernels.drift_numpy(
+            t.M, t.C, t.grad_V, t.X, v, self._s, g.ka, g.ku, self.KD, self.cancel_potential
+        )
 
     def input_u(self, q: Any, tau: Any) -> np.ndarray:
         """The PID's input signal: u = tau - grad V_a(q_a) (eq. utau), or tau (Prop. 4)."""
@@ -418,27 +396,21 @@ class PIDPBC:
         z1 = robot._check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", self._m)
         if self.derivative == "exact":
             tau, detK, _ = self._torque_exact(q, v, z1)
-            if not (abs(detK) > self._det_floor):  # also catches NaN
-                self._raise_singular(q, detK)
+            self._check_det(q, detK)
             return tau
         z2 = None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m)
-        return self._torque(q, v, z1, z2)
+        return self._torque_filtered(q, v, z1, z2)
 
-    def _torque(
+    def _torque_filtered(
         self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None
     ) -> np.ndarray:
-        g = self.gains
-        if self.derivative == "filtered":
-            s = self._s
-            if z2 is None:
-                raise ConfigurationError("derivative='filtered' needs the filter state z2")
-            t = self._terms(q, v)
-            yd = self._gamma(t.X) @ v
-            u = -(self.KP @ yd + self.KI @ z1 + self.KD @ (self.filter_a * (yd - z2))) / g.ke
-            return u + t.grad_V[s:] if self.cancel_potential else u
-        tau, detK, _ = self._torque_exact(q, v, z1)
-        self._check_det(q, detK)
-        return tau
+        """Eq. appdif: k_e u = -K_P y_d - K_I z1 - K_D a (y_d - z2)."""
+        if z2 is None:
+            raise ConfigurationError("derivative='filtered' needs the filter state z2")
+        t = self._terms(q, v)
+        yd = self._gamma(t.X) @ v
+        u = -(self.KP @ yd + self.KI @ z1 + self.KD @ (self.filter_a * (yd - z2))) / self.gains.ke
+        return u + t.grad_V[self._s :] if self.cancel_potential else u
 
     def _check_det(self, q: np.ndarray, detK: float) -> None:
         if not (abs(detK) > self._det_floor):  # also catches NaN
@@ -463,7 +435,7 @@ class PIDPBC:
         z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
         if self.derivative == "filtered":
             z2 = None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m)
-            tau = self._torque(q, v, z1, z2)
+            tau = self._torque_filtered(q, v, z1, z2)
             return tau, self.y_d(q, v), float("nan")
         tau, detK, yd = self._torque_exact(q, v, z1)
         self._check_det(q, detK)
@@ -857,11 +829,9 @@ class GainReport:
         return bool(self["A5"].holds and self["A7"].holds)
 
     def _footer(self) -> str:
-        lo, hi = self.domain
-        box = ", ".join(
-            f"{c} in [{a:.4g}, {b:.4g}]"
-            for c, a, b in zip(self.coordinate_names, lo, hi, strict=False)
-        )
+        from .assumptions import domain_text
+
+        box = domain_text(self.coordinate_names, self.domain)
         return (
             f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if self.lyapunov_stable else 'no'}."
             f"\nEvidence on {self.samples} seeded samples (seed {self.seed}) of the domain {box}; "
