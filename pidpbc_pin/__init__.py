@@ -13,7 +13,7 @@ True
 
 from __future__ import annotations
 
-from ._lazy import lazy_getattr
+from ._lazy import keep_names_over_submodules, lazy_getattr
 from .errors import (
     ActuationError,
     ConfigurationError,
@@ -26,16 +26,14 @@ from .errors import (
 )
 from .robot import Robot, Spring
 
-# The submodule ``simulate`` shares its name with the function it exports: import it
-# eagerly so that the package attribute ``simulate`` is the function, whatever is
-# imported later (``from pidpbc_pin.simulate import Trajectory`` would otherwise rebind it).
-from .simulate import Trajectory, simulate
-
 __version__ = "0.1.0"
 
 # Public names defined in submodules that are imported on first use, so that
-# ``import pidpbc_pin`` stays cheap (and never imports meshcat or matplotlib).
+# ``import pidpbc_pin`` stays cheap: it imports Pinocchio and NumPy, and never scipy's
+# integrators, yourdfpy, Numba, meshcat or matplotlib (tests/test_package.py checks).
 _LAZY = {
+    "Trajectory": "simulate",
+    "simulate": "simulate",
     "AssumptionReport": "assumptions",
     "AssumptionResult": "assumptions",
     "check_assumptions": "assumptions",
@@ -72,6 +70,11 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals())
+
+# The function ``simulate`` shares its name with the submodule that defines it: keep
+# ``pidpbc_pin.simulate`` the function whichever is imported first (``from
+# pidpbc_pin.simulate import Trajectory`` would otherwise rebind it to the module).
+keep_names_over_submodules(__name__, [name for name, module in _LAZY.items() if name == module])
 
 
 def __dir__() -> list[str]:

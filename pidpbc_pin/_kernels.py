@@ -16,13 +16,17 @@ Given M (upper triangle as ``pin.crba`` leaves it), C, grad V and the state, it 
     K u = -K_P y_d - K_I z_1 - S,\\qquad \\tau = u + \\nabla_a V \\ (\\text{or } u).
 
 Small-matrix NumPy calls cost about a microsecond each, several times the Pinocchio calls
-of a 2-DOF robot; when Numba is installed (``pip install pidpbc_pin[fast]``) the same
-algorithm is compiled (:data:`HAVE_NUMBA`, ``torque_exact_compiled``). The NumPy functions
+of a 2-DOF robot, so the same algorithm is compiled with Numba (a dependency) in
+:mod:`pidpbc_pin._kernels_numba`, imported on the first read of ``torque_exact_compiled``
+(``HAVE_NUMBA`` says whether that worked; where Numba cannot be imported the NumPy path
+serves, with a warning). The NumPy functions
 :func:`gain_numpy` and :func:`drift_numpy` also serve ``PIDPBC.nonlinear_gain`` and
 ``PIDPBC.derivative_drift``; both paths are tested to agree.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -115,176 +119,35 @@ def torque_exact_numpy(
     return u, detK, yd
 
 
-try:  # pragma: no cover - exercised when numba is installed
-    import numba
+def _load_compiled() -> None:
+    """Import the Numba kernel (:mod:`pidpbc_pin._kernels_numba`) and set the two names.
 
-    @numba.njit(cache=True)
-    def _lu_solve(A, B):
-        """Solve A X = B by Gaussian elimination with partial pivoting; returns (X, det A).
+    Without a working Numba the NumPy path serves, with a warning: it is several times slower.
+    """
+    global HAVE_NUMBA, torque_exact_compiled
+    try:
+        from . import _kernels_numba
+    except (ImportError, OSError) as exc:  # pragma: no cover - numba missing or broken
+        import warnings
 
-        For the tiny systems of the torque law, where LAPACK's call overhead dominates.
-        """
-        n = A.shape[0]
-        k = B.shape[1]
-        a = A.copy()
-        x = B.copy()
-        det = 1.0
-        for c in range(n):
-            p = c
-            big = abs(a[c, c])
-            for r in range(c + 1, n):
-                if abs(a[r, c]) > big:
-                    big = abs(a[r, c])
-                    p = r
-            if p != c:
-                det = -det
-                for j in range(n):
-                    a[c, j], a[p, j] = a[p, j], a[c, j]
-                for j in range(k):
-                    x[c, j], x[p, j] = x[p, j], x[c, j]
-            piv = a[c, c]
-            det *= piv
-            if piv == 0.0:
-                return x * np.nan, 0.0
-            for r in range(c + 1, n):
-                f = a[r, c] / piv
-                if f != 0.0:
-                    for j in range(c, n):
-                        a[r, j] -= f * a[c, j]
-                    for j in range(k):
-                        x[r, j] -= f * x[c, j]
-        for c in range(n - 1, -1, -1):
-            for j in range(k):
-                acc = x[c, j]
-                for r in range(c + 1, n):
-                    acc -= a[c, r] * x[r, j]
-                x[c, j] = acc / a[c, c]
-        return x, det
-
-    @numba.njit(cache=True)
-    def _torque_exact_nb(
-        M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel
-    ):
-        # explicit loops: numba's matrix products go through BLAS, whose call overhead
-        # dominates at these sizes
-        n = M_upper.shape[0]
-        m = n - s
-        kd = ka - ku
-        M = np.empty((n, n))
-        C = np.empty((n, n))
-        grad_V = np.empty(n)
-        for i in range(n):
-            pi = idx[i]
-            grad_V[i] = g_pin[pi] + spring_grad[i]
-            for j in range(n):
-                pj = idx[j]
-                M[i, j] = M_upper[pi, pj] if pi <= pj else M_upper[pj, pi]
-                C[i, j] = Cp[pi, pj]
-        # [Y | qdd0] = M^-1 [G | r]
-        R = np.zeros((n, m + 1))
-        for i in range(m):
-            R[s + i, i] = 1.0
-        for i in range(n):
-            acc = 0.0
-            for j in range(n):
-                acc -= C[i, j] * v[j]
-            if (not cancel) or i < s:
-                acc -= grad_V[i]
-            R[i, m] = acc
-        Y, _ = _lu_solve(M, R)
-        # m_aa^-1
-        m_aa = np.empty((m, m))
-        eye = np.zeros((m, m))
-        for i in range(m):
-            eye[i, i] = 1.0
-            for j in range(m):
-                m_aa[i, j] = M[s + i, s + j]
-        Ai, _ = _lu_solve(m_aa, eye)
-        # X = m_aa^-1 m_au, Xdot = m_aa^-1 (mdot_au - mdot_aa X), Mdot = C + C^T
-        X = np.zeros((m, s))
-        for i in range(m):
-            for j in range(s):
-                acc = 0.0
-                for k in range(m):
-                    acc += Ai[i, k] * M[s + k, j]
-                X[i, j] = acc
-        T = np.empty((m, s))
-        for i in range(m):
-            for j in range(s):
-                acc = C[s + i, j] + C[j, s + i]
-                for k in range(m):
-                    acc -= (C[s + i, s + k] + C[s + k, s + i]) * X[k, j]
-                T[i, j] = acc
-        Xdot_v = np.zeros(m)
-        yd = np.empty(m)
-        for i in range(m):
-            acc = 0.0
-            acc2 = 0.0
-            for j in range(s):
-                xd = 0.0
-                for k in range(m):
-                    xd += Ai[i, k] * T[k, j]
-                acc += xd * v[j]
-                acc2 += X[i, j] * v[j]
-            Xdot_v[i] = acc
-            yd[i] = kd * acc2 + ka * v[s + i]
-        # Gamma [Y | qdd0]
-        GY = np.empty((m, m + 1))
-        for i in range(m):
-            for j in range(m + 1):
-                acc = ka * Y[s + i, j]
-                for k in range(s):
-                    acc += kd * X[i, k] * Y[k, j]
-                GY[i, j] = acc
-        K = np.empty((m, m))
-        rhs = np.empty((m, 1))
-        for i in range(m):
-            Si = 0.0
-            for j in range(m):
-                acc = ke if i == j else 0.0
-                for p in range(m):
-                    acc += KD[i, p] * GY[p, j]
-                K[i, j] = acc
-            for p in range(m):
-                Si += KD[i, p] * (GY[p, m] + kd * Xdot_v[p])
-            acc = -Si
-            for p in range(m):
-                acc -= KP[i, p] * yd[p] + KI[i, p] * z1[p]
-            rhs[i, 0] = acc
-        sol, detK = _lu_solve(K, rhs)
-        u = np.empty(m)
-        for i in range(m):
-            u[i] = sol[i, 0] + (grad_V[s + i] if cancel else 0.0)
-        return u, detK, yd
-
-    @numba.njit(cache=True)
-    def _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z1, params, gains):
-        s = int(params[0])
-        cancel = params[1] != 0.0
-        return _torque_exact_nb(
-            M_upper,
-            Cp,
-            g_pin,
-            spring_grad,
-            idx,
-            v,
-            z1,
-            s,
-            params[2],
-            params[3],
-            params[4],
-            gains[0],
-            gains[1],
-            gains[2],
-            cancel,
+        warnings.warn(
+            f"Numba could not be imported ({exc}); the torque law runs on its NumPy path, "
+            "several times slower. Reinstall numba (a dependency of pidpbc_pin) to fix this.",
+            RuntimeWarning,
+            stacklevel=3,
         )
+        HAVE_NUMBA, torque_exact_compiled = False, None
+    else:
+        HAVE_NUMBA, torque_exact_compiled = True, _kernels_numba.torque_exact_packed
 
-    HAVE_NUMBA = True
-    #: the compiled kernel, called with the (params, gains) of :func:`pack`; None without Numba
-    torque_exact_compiled = _torque_exact_packed
-except ImportError:  # pragma: no cover - the plain NumPy path
-    HAVE_NUMBA = False
-    torque_exact_compiled = None
+
+def __getattr__(name: str) -> Any:
+    # HAVE_NUMBA and torque_exact_compiled are set on first read: Numba's import costs a few
+    # tenths of a second, paid at the first torque evaluation rather than at import.
+    if name in ("HAVE_NUMBA", "torque_exact_compiled"):
+        _load_compiled()
+        return globals()[name]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def pack(

@@ -1,9 +1,17 @@
-"""Module-level ``__getattr__`` for names imported on first use (PEP 562)."""
+"""Imports on first use: a module-level ``__getattr__`` (PEP 562), a stand-in for a module
+imported when one of its attributes is first read, and a guard for public names that share
+the name of a submodule.
+
+They keep ``import pidpbc_pin`` cheap: scipy's integrators, yourdfpy (and with it trimesh),
+Numba, matplotlib and meshcat are imported where they are first needed, not by the package.
+"""
 
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable, Mapping
+import sys
+import types
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 
@@ -22,3 +30,63 @@ def lazy_getattr(
         raise AttributeError(f"module {package!r} has no attribute {name!r}")
 
     return __getattr__
+
+
+def keep_names_over_submodules(package: str, names: Iterable[str]) -> None:
+    """Stop the import system from rebinding ``package.<name>`` to the submodule of that name.
+
+    Importing a submodule ``package.x`` sets the attribute ``x`` of ``package`` to the
+    module. When the package exports a *function* ``x`` from that submodule (``simulate``
+    from ``pidpbc_pin.simulate``) and imports it lazily, ``import pidpbc_pin.simulate``
+    would leave ``pidpbc_pin.simulate`` the module. This gives the package module a class
+    whose ``__setattr__`` ignores exactly those bindings, so the name keeps resolving (through
+    the lazy ``__getattr__``) to the function, whichever import runs first.
+    """
+    module = sys.modules[package]
+    guarded = frozenset(f"{package}.{name}" for name in names)
+
+    class _Package(types.ModuleType):
+        def __setattr__(self, name: str, value: Any) -> None:
+            if isinstance(value, types.ModuleType) and value.__name__ in guarded:
+                return
+            super().__setattr__(name, value)
+
+    module.__class__ = _Package
+
+
+class LazyModule:
+    """A stand-in for the module ``name``, imported on the first read of one of its attributes.
+
+    For heavy dependencies used by a few functions of a module that is itself cheap to import
+    (``yourdfpy = LazyModule("yourdfpy")`` at the top of :mod:`pidpbc_pin.models`): call sites
+    and annotations stay ``yourdfpy.Robot``. Nothing is put in ``sys.modules`` until the real
+    import runs.
+    """
+
+    __slots__ = ("_name", "_hint", "_module")
+
+    def __init__(self, name: str, hint: str = "") -> None:
+        object.__setattr__(self, "_name", name)
+        object.__setattr__(self, "_hint", hint)
+        object.__setattr__(self, "_module", None)
+
+    def _load(self) -> types.ModuleType:
+        module = self._module
+        if module is None:
+            try:
+                module = importlib.import_module(self._name)
+            except ImportError as exc:
+                hint = f": {self._hint}" if self._hint else ""
+                raise ImportError(f"{self._name} could not be imported ({exc}){hint}") from exc
+            object.__setattr__(self, "_module", module)
+        return module
+
+    def __getattr__(self, attr: str) -> Any:
+        return getattr(self._load(), attr)
+
+    def __setattr__(self, attr: str, value: Any) -> None:
+        raise AttributeError(f"LazyModule({self._name!r}) is read-only")
+
+    def __repr__(self) -> str:
+        state = "imported" if self._module is not None else "not imported yet"
+        return f"<LazyModule {self._name!r} ({state})>"

@@ -37,11 +37,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yourdfpy
 from lxml import etree
 
+from ._lazy import LazyModule
 from .errors import PidPbcError, URDFError
 from .robot import Robot
+
+# yourdfpy (and trimesh with it) takes most of a second to import: only generating a URDF from
+# parameters needs it, not loading a bundled one.
+yourdfpy = LazyModule("yourdfpy")
 
 __all__ = [
     "CartPendulumInclineParams",

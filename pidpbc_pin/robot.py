@@ -24,6 +24,7 @@ Pinocchio ignores URDF ``<dynamics damping friction>`` in ``aba``; so does this 
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import xml.etree.ElementTree as ET
@@ -211,13 +212,11 @@ def _parse_urdf(xml: str, source: str) -> _UrdfInfo:
     return _UrdfInfo(root.get("name", "robot"), types, parents, children, tuple(trans))
 
 
+@functools.cache
 def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
+    # computed on first use: numpy.polynomial costs tens of ms to import
     x, w = np.polynomial.legendre.leggauss(k)
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
-
-
-_GL12 = _gauss_legendre_01(12)
-_GL24 = _gauss_legendre_01(24)
 
 
 class Robot:
@@ -785,8 +784,8 @@ class Robot:
             return Mu[rows, cols] @ q_u
 
         m_aa = self._mass_matrix(self._configuration(q))[s:, s:]
-        coarse = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _GL12))
-        fine = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _GL24))
+        coarse = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(12)))
+        fine = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(24)))
         if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
             return np.asarray(fine, dtype=float)
 
