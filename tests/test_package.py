@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import doctest
 import importlib
+import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import pidpbc_pin as pp
@@ -26,14 +28,130 @@ def test_simulate_stays_the_function_after_importing_the_submodule():
     assert callable(pp.simulate) and pp.simulate.__name__ == "simulate"
 
 
-def test_import_is_light():
-    """``import pidpbc_pin`` loads neither meshcat nor matplotlib (they come with viz)."""
-    code = (
-        "import sys, pidpbc_pin; "
-        "print(','.join(m for m in ('meshcat', 'matplotlib') if m in sys.modules))"
+def _fresh(code: str, **env: str) -> str:
+    """stdout of ``code`` run by a fresh interpreter (nothing imported yet)."""
+    environ = {**os.environ, **env}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=environ, check=False
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == ""
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def _loaded(names) -> str:
+    return f"print([m for m in {tuple(names)!r} if m in sys.modules])"
+
+
+# Heavy imports that ``import pidpbc_pin`` must not pay for (benchmarks/bench_import.py
+# measures the time; this checks the structure, which timing on a shared machine cannot).
+HEAVY = ("scipy.integrate", "yourdfpy", "trimesh", "matplotlib", "meshcat", "numba")
+
+
+def test_import_is_light():
+    """``import pidpbc_pin`` imports Pinocchio and NumPy, none of the heavy modules."""
+    assert _fresh("import sys, pidpbc_pin; " + _loaded(HEAVY)) == "[]"
+
+
+def test_loading_a_bundled_model_and_building_a_controller_stays_light():
+    """A bundled URDF is read, not generated (no yourdfpy); Numba waits for the first torque."""
+    code = (
+        "import sys, numpy as np, pidpbc_pin as pp; "
+        "robot = pp.load_model('cart_pendulum_incline'); "
+        "ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0), np.zeros(2)); "
+        + _loaded(("yourdfpy", "trimesh", "numba", "matplotlib", "meshcat"))
+        + "; ctrl.torque([0.1, -0.5], [0.0, 0.0], [0.0]); "
+        "from pidpbc_pin import _kernels; print(_kernels.HAVE_NUMBA, 'numba' in sys.modules)"
+    )
+    assert _fresh(code).splitlines() == ["[]", "True True"]
+
+
+@pytest.mark.parametrize(
+    "first",
+    [
+        "import pidpbc_pin.simulate",
+        "from pidpbc_pin.simulate import Trajectory",
+        "import pidpbc_pin.simulate as sim",
+        "from pidpbc_pin import simulate",
+    ],
+)
+def test_simulate_is_the_function_whichever_import_comes_first(first):
+    code = f"{first}\nimport pidpbc_pin as pp\nprint(type(pp.simulate).__name__, pp.Trajectory)"
+    assert _fresh(code) == "function <class 'pidpbc_pin.simulate.Trajectory'>"
+
+
+def test_lazy_module_imports_on_first_attribute_and_names_what_failed():
+    from pidpbc_pin._lazy import LazyModule
+
+    code = (
+        "import sys; from pidpbc_pin._lazy import LazyModule; m = LazyModule('wave'); "
+        "print('wave' in sys.modules, repr(m)); print(m.WAVE_FORMAT_PCM, 'wave' in sys.modules, "
+        "repr(m))"
+    )
+    assert _fresh(code).splitlines() == [
+        "False <LazyModule 'wave' (not imported yet)>",
+        "1 True <LazyModule 'wave' (imported)>",
+    ]
+    missing = LazyModule("pidpbc_pin_no_such_module", hint="pip install it")
+    with pytest.raises(ImportError, match="pidpbc_pin_no_such_module could not be imported.*"
+                       "pip install it"):
+        missing.anything  # noqa: B018
+    with pytest.raises(AttributeError, match="read-only"):
+        missing.x = 1
+
+
+# ---------------------------------------------------------------------------- Numba
+_FIRST_TORQUE = (
+    "import numpy as np, pidpbc_pin as pp\n"
+    "from pidpbc_pin import _kernels\n"
+    "robot = pp.load_model('cart_pendulum_incline')\n"
+    "ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),"
+    " np.zeros(2))\n"
+    "tau = ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])\n"
+)
+
+
+def test_numba_is_a_dependency_and_the_kernel_is_compiled():
+    from pidpbc_pin import _kernels
+
+    assert _kernels.HAVE_NUMBA and _kernels.torque_exact_compiled is not None
+
+
+@pytest.mark.slow
+def test_numba_cache_is_written_once_and_reused_by_the_next_process(tmp_path):
+    """The first process compiles the kernel and writes Numba's cache; the second loads it
+    (counted by the dispatcher: a cache hit, no miss), compiling nothing."""
+    code = _FIRST_TORQUE + (
+        "st = _kernels.torque_exact_compiled.stats\n"
+        "print(sum(st.cache_hits.values()), sum(st.cache_misses.values()))"
+    )
+    cache = str(tmp_path / "numba-cache")
+    assert _fresh(code, NUMBA_CACHE_DIR=cache) == "0 1"
+    written = sorted(p.suffix for p in (tmp_path / "numba-cache").rglob("*_kernels_numba*"))
+    assert ".nbi" in written and ".nbc" in written, written
+    assert _fresh(code, NUMBA_CACHE_DIR=cache) == "1 0"
+
+
+def test_without_numba_the_numpy_path_serves_with_a_warning():
+    """Where Numba cannot be imported the torque comes from the NumPy kernel, to 1e-10, and
+    a RuntimeWarning says so."""
+    code = (
+        "import sys, warnings\nsys.modules['numba'] = None\n"  # makes `import numba` fail
+        "warnings.simplefilter('error')\n"
+        "try:\n" + "".join(f"    {line}\n" for line in _FIRST_TORQUE.splitlines())
+        + "except RuntimeWarning as w:\n    print('warned:', 'NumPy path' in str(w))\n"
+        "warnings.simplefilter('ignore')\n"
+        + _FIRST_TORQUE
+        + "print(_kernels.HAVE_NUMBA, repr(float(tau[0])))"
+    )
+    warned, result = _fresh(code).splitlines()
+    assert warned == "warned: True"
+    have, tau_numpy = result.split()
+    robot = pp.load_model("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
+                     np.zeros(2))
+    tau = ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])  # compiled in this process
+    assert have == "False"
+    assert float(tau_numpy) == pytest.approx(float(tau[0]), rel=1e-10, abs=1e-10)
 
 
 @pytest.mark.parametrize("module", ["pidpbc_pin", "pidpbc_pin.assumptions", "pidpbc_pin.models"])
