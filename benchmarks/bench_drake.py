@@ -132,6 +132,8 @@ class DrakeLoop:
         sim = Simulator(self.diagram)
         integrator = ResetIntegratorFromFlags(sim, "runge_kutta5", max_step)
         integrator.set_target_accuracy(accuracy)
+        # without it the first trial step is the maximum step, which can overflow to NaN
+        integrator.request_initial_step_size_target(1e-4)
         root = sim.get_mutable_context()
         ctx = self.plant.GetMyMutableContextFromRoot(root)
         self._set(ctx, q0, np.zeros(self.robot.n))
