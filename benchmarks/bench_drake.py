@@ -152,7 +152,12 @@ class DrakeLoop:
 
 
 class LQRLaw(pp.PIDPBC):
-    """Drake's LQR law tau = u0 - K (x - x*) through pidpbc_pin's engine (z1 stays put)."""
+    """Drake's LQR law tau = u0 - K (x - x*) through pidpbc_pin's engine (z1 stays put).
+
+    A PIDPBC subclass so that any engine that takes a PIDPBC runs it: it overrides the entry
+    points of both the per-sample ``evaluate``/``torque`` and the controller protocol's
+    ``control``/``stop_margin``. :func:`_pp_run` checks the recorded torque against the law.
+    """
 
     def set_law(self, K: np.ndarray, u0: np.ndarray) -> LQRLaw:
         self._lqr_K, self._lqr_u0 = K, u0
@@ -168,6 +173,12 @@ class LQRLaw(pp.PIDPBC):
     def torque(self, q, v, z1, z2=None):
         return self._law(q, v)
 
+    def control(self, q, v, xi):
+        return self._law(q, v), np.zeros(np.size(xi))
+
+    def stop_margin(self, q, v, xi):
+        return 1.0
+
 
 def _pp_run(label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float,
             max_step: float) -> Run:
@@ -177,6 +188,11 @@ def _pp_run(label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float,
     whole = time.perf_counter() - t0
     if traj.status != "success":
         raise RuntimeError(f"{label}: status {traj.status}")
+    if isinstance(ctrl, LQRLaw):
+        law = np.array([ctrl._law(q, v) for q, v in zip(traj.q, traj.v, strict=True)])
+        if not np.allclose(traj.tau, law, rtol=1e-9, atol=1e-9):
+            raise SystemExit(f"{label}: the engine did not apply the LQR law (max |tau - law| "
+                             f"= {np.abs(traj.tau - law).max():.3g}); update LQRLaw")
     return Run(label, rtol, np.hstack([traj.q, traj.v]), traj.nfev, traj.wall_time, whole)
 
 

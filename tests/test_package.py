@@ -75,8 +75,9 @@ def test_loading_a_bundled_model_and_building_a_controller_stays_light():
     ],
 )
 def test_simulate_is_the_function_whichever_import_comes_first(first):
-    code = f"{first}\nimport pidpbc_pin as pp\nprint(type(pp.simulate).__name__, pp.Trajectory)"
-    assert _fresh(code) == "function <class 'pidpbc_pin.simulate.Trajectory'>"
+    code = (f"{first}\nimport pidpbc_pin as pp\n"
+            "print(type(pp.simulate).__name__, pp.simulate.__name__, pp.Trajectory.__name__)")
+    assert _fresh(code) == "function simulate Trajectory"
 
 
 def test_lazy_module_imports_on_first_attribute_and_names_what_failed():
