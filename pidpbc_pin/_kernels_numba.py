@@ -5,18 +5,43 @@ first torque evaluation), so that importing the package does not pay Numba's imp
 ``cache=True`` keeps the machine code on disk: in the package's ``__pycache__`` when that
 directory is writable (an editable or a user-owned install), else in Numba's per-user cache
 directory (``NUMBA_CACHE_DIR`` overrides both); the next process loads it instead of
-compiling.
+compiling. Where Numba finds no writable place at all (a read-only install without a home
+directory), the kernel is compiled in every process, with a warning naming the fix.
 """
 
 from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
 
 __all__ = ["torque_exact_packed"]
 
+_warned = False
 
-@numba.njit(cache=True)
+
+def _njit(fn: Callable[..., Any]) -> Any:
+    """``numba.njit(cache=True)``, or without the cache where Numba has nowhere to write it."""
+    global _warned
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError as exc:  # "cannot cache function ...: no locator available"
+        if not _warned:
+            _warned = True
+            warnings.warn(
+                f"Numba cannot cache the torque kernel ({exc}): it is compiled in every "
+                "process (a few seconds). Set NUMBA_CACHE_DIR to a writable directory to keep "
+                "the compiled code.",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+        return numba.njit(fn)
+
+
+@_njit
 def _lu_solve(A, B):
     """Solve A X = B by Gaussian elimination with partial pivoting; returns (X, det A).
 
@@ -60,7 +85,7 @@ def _lu_solve(A, B):
     return x, det
 
 
-@numba.njit(cache=True)
+@_njit
 def _torque_exact_nb(
     M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel
 ):
@@ -157,7 +182,7 @@ def _torque_exact_nb(
     return u, detK, yd
 
 
-@numba.njit(cache=True)
+@_njit
 def _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z1, params, gains):
     s = int(params[0])
     cancel = params[1] != 0.0

@@ -132,6 +132,36 @@ def test_numba_cache_is_written_once_and_reused_by_the_next_process(tmp_path):
     assert _fresh(code, NUMBA_CACHE_DIR=cache) == "1 0"
 
 
+def test_without_a_writable_cache_the_kernel_is_compiled_anyway_with_a_warning():
+    """A read-only install with no writable home: Numba finds no place for its cache (here
+    forced by allowing only the NUMBA_CACHE_DIR locator, with that variable unset). The
+    kernel is compiled per process rather than failing, and the warning names the fix."""
+    numba = pytest.importorskip("numba")
+    if not hasattr(numba.config, "CACHE_LOCATOR_CLASSES"):
+        pytest.skip(f"numba {numba.__version__} has no NUMBA_CACHE_LOCATOR_CLASSES")
+    code = (
+        "import warnings\nwarnings.simplefilter('always')\n"
+        "with warnings.catch_warnings(record=True) as caught:\n"
+        + "".join(f"    {line}\n" for line in _FIRST_TORQUE.splitlines())
+        + "print(len(caught), 'NUMBA_CACHE_DIR' in str(caught[0].message))\n"
+        "print(_kernels.HAVE_NUMBA, _kernels.torque_exact_compiled.stats.cache_path, "
+        "repr(float(tau[0])))"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["NUMBA_CACHE_LOCATOR_CLASSES"] = "UserProvidedCacheLocator"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         check=False)
+    assert out.returncode == 0, out.stderr
+    warned, result = out.stdout.strip().splitlines()
+    assert warned == "1 True"
+    have, cache_path, tau0 = result.split()
+    assert (have, cache_path) == ("True", "None")
+    robot = pp.load_model("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
+                     np.zeros(2))
+    assert float(tau0) == float(ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])[0])
+
+
 def test_without_numba_the_numpy_path_serves_with_a_warning():
     """Where Numba cannot be imported the torque comes from the NumPy kernel, to 1e-10, and
     a RuntimeWarning says so."""
