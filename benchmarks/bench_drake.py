@@ -289,7 +289,7 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", nargs="+", default=["cart_pendulum_incline", "cart_pole"])
-    ap.add_argument("--repeats", type=int, default=3, help="repeats of each run (min kept)")
+    ap.add_argument("--repeats", type=int, default=5, help="repeats of each run (min kept)")
     ap.add_argument("--max-step", type=float, default=T_FINAL,
                     help="largest step of both integrators [s]")
     args = ap.parse_args(argv)

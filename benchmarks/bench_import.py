@@ -62,14 +62,14 @@ t1 = time.perf_counter()
 robot = pp.load_model("cart_pendulum_incline")
 gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 ctrl = pp.PIDPBC(robot, gains, np.zeros(2))
-t2 = time.perf_counter()
+t2, c2 = time.perf_counter(), time.process_time()
 ctrl.torque(np.array([0.3, -0.6]), np.array([0.1, 0.2]), np.array([0.05]))
-t3 = time.perf_counter()
+t3, c3 = time.perf_counter(), time.process_time()
 from pidpbc_pin import _kernels
 import numba
 k = _kernels.torque_exact_compiled
 print(json.dumps(dict(
-    imp=t1 - t0, build=t2 - t1, first=t3 - t2, path=k.stats.cache_path,
+    imp=t1 - t0, build=t2 - t1, first=t3 - t2, first_cpu=c3 - c2, path=k.stats.cache_path,
     hits=sum(k.stats.cache_hits.values()), misses=sum(k.stats.cache_misses.values()),
     numba=numba.__version__, package=pp.__file__,
 )))
@@ -142,9 +142,10 @@ def _first_call(python: str, cwd: str) -> None:
     _run(python, _FIRST_CALL, cwd)  # fills the default cache if it is empty
     default = json.loads(_run(python, _FIRST_CALL, cwd))
     print(f"2. first torque call (Numba {cold['numba']})")
-    print(f"   cold cache: {cold['first']:.2f} s (Numba import + compile; cache misses "
-          f"{cold['misses']})")
-    print(f"   warm cache: {warm['first']:.3f} s (Numba import + cache load; hits "
+    print(f"   cold cache: {cold['first']:.2f} s, CPU {cold['first_cpu']:.2f} s (Numba import "
+          f"+ compile; cache misses {cold['misses']})")
+    print(f"   warm cache: {warm['first']:.3f} s, CPU {warm['first_cpu']:.3f} s (Numba import "
+          f"+ cache load; hits "
           f"{warm['hits']}, misses {warm['misses']}); import + model + controller + first "
           f"call {warm['imp'] + warm['build'] + warm['first']:.3f} s")
     reused = "reused by the next process" if default["hits"] and not default["misses"] else (
@@ -167,8 +168,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--python", action="append", default=[],
                     help="another interpreter to measure (repeatable)")
     ap.add_argument("--repeats", type=int, default=9, help="fresh processes per import")
-    ap.add_argument("--number", type=int, default=2000, help="calls per timeit repeat")
-    ap.add_argument("--timeit-repeats", type=int, default=7, help="timeit repeats (min kept)")
+    # short repeats (about 2 ms) and many of them: on a loaded machine the minimum is then a
+    # repeat that no other process interrupted
+    ap.add_argument("--number", type=int, default=200, help="calls per timeit repeat")
+    ap.add_argument("--timeit-repeats", type=int, default=200, help="timeit repeats (min kept)")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bench-import-") as cwd:
         for python in [sys.executable, *args.python]:
