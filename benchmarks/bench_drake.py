@@ -20,9 +20,12 @@ accuracy 1e-12, DOP853 at rtol 1e-12): the achieved error is the largest state d
 (q [rad, m], qdot [rad/s, m/s]) at t = 0, 1, ..., 10 s. Both engines use the same 11
 output times and the same maximum step (``--max-step``; default 10 s, i.e. none: the step
 sizes follow from the accuracy alone). Printed per run: achieved error, vector-field
-evaluations, cost per evaluation, integration and whole-call wall time (minimum over
-``--repeats``); then, at matched accuracy (against the cheapest Drake run at least as
-accurate as each pidpbc_pin run), the whole-run ratio pp.simulate / Drake.
+evaluations, cost per evaluation (integration wall time over evaluations), integration
+wall time, and the whole call's wall and CPU time (each the minimum over ``--repeats``);
+then, at matched accuracy (against the cheapest Drake run at least as accurate as each
+pidpbc_pin run), the whole-run ratio pp.simulate / Drake, in CPU time: both runs are
+single-threaded, and CPU time does not count the time other processes take the core from
+them, which on a shared machine distorts wall-clock ratios of runs 10x apart in length.
 
 Usage::
 
@@ -56,7 +59,8 @@ class Run:
     x: np.ndarray  # (len(T_OUT), 2n) in the paper's order (q_u, q_a, qdot_u, qdot_a)
     nfev: int
     integration: float  # [s]
-    whole: float  # [s]
+    whole: float  # wall time of the whole call [s]
+    cpu: float  # CPU time of the whole call [s]
     error: float = math.nan
 
 
@@ -128,7 +132,7 @@ class DrakeLoop:
     def run(self, q0: np.ndarray, accuracy: float, max_step: float) -> Run:
         from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sim = Simulator(self.diagram)
         integrator = ResetIntegratorFromFlags(sim, "runge_kutta5", max_step)
         integrator.set_target_accuracy(accuracy)
@@ -146,9 +150,9 @@ class DrakeLoop:
                 sim.AdvanceTo(t)
             state = self.plant.GetPositionsAndVelocities(ctx)
             x[k] = np.concatenate([state[self.iq], state[nq + self.iv]])
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         return Run("Drake RK5, LQR", accuracy, x, integrator.get_num_derivative_evaluations(),
-                   t2 - t1, t2 - t0)
+                   t2 - t1, t2 - t0, c2 - c0)
 
 
 class LQRLaw(pp.PIDPBC):
@@ -182,10 +186,10 @@ class LQRLaw(pp.PIDPBC):
 
 def _pp_run(label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float,
             max_step: float) -> Run:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     traj = pp.simulate(ctrl, q0, t_final=T_FINAL, t_eval=T_OUT, rtol=rtol, atol=rtol / 100,
                        max_step=max_step, det_threshold=det_threshold)
-    whole = time.perf_counter() - t0
+    whole, cpu = time.perf_counter() - t0, time.process_time() - c0
     if traj.status != "success":
         raise RuntimeError(f"{label}: status {traj.status}")
     if isinstance(ctrl, LQRLaw):
@@ -193,13 +197,15 @@ def _pp_run(label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float,
         if not np.allclose(traj.tau, law, rtol=1e-9, atol=1e-9):
             raise SystemExit(f"{label}: the engine did not apply the LQR law (max |tau - law| "
                              f"= {np.abs(traj.tau - law).max():.3g}); update LQRLaw")
-    return Run(label, rtol, np.hstack([traj.q, traj.v]), traj.nfev, traj.wall_time, whole)
+    return Run(label, rtol, np.hstack([traj.q, traj.v]), traj.nfev, traj.wall_time, whole,
+               cpu)
 
 
 def _best(fn, repeats: int) -> Run:
     runs = [fn() for _ in range(repeats)]
-    best = min(runs, key=lambda r: r.whole)
+    best = min(runs, key=lambda r: r.cpu)
     best.integration = min(r.integration for r in runs)
+    best.whole = min(r.whole for r in runs)
     return best
 
 
@@ -216,22 +222,22 @@ def _print(rows: list[Run], reference: Run) -> None:
     for r in rows:
         print(f"   {r.label:<26} tol {r.tol:7.0e}  error {r.error:9.2e}  nfev {r.nfev:7d}  "
               f"{r.integration / r.nfev * 1e6:6.2f} us/eval  integration {r.integration:7.4f} s"
-              f"  whole {r.whole:7.4f} s")
+              f"  whole {r.whole:7.4f} s, CPU {r.cpu:7.4f} s")
     print(f"   ({reference.label} reference at tol {reference.tol:.0e}: nfev {reference.nfev})")
 
 
 def _drake_cost_at(drake: list[Run], error: float) -> tuple[float, str]:
-    """Whole-run time of Drake's cheapest run at least as accurate as ``error``.
+    """Whole-run CPU time of Drake's cheapest run at least as accurate as ``error``.
 
     Drake's achieved error is not monotone in its target accuracy (the 0.1 s maximum step
     bounds the error at loose targets), hence the cheapest qualifying run rather than an
     interpolation.
     """
-    ok = [r.whole for r in drake if r.error <= error]
+    ok = [r.cpu for r in drake if r.error <= error]
     if ok:
         return min(ok), ""
     best = min(drake, key=lambda r: r.error)
-    return best.whole, f" (no Drake run that accurate: against its best, {best.error:.1e})"
+    return best.cpu, f" (no Drake run that accurate: against its best, {best.error:.1e})"
 
 
 def bench_model(name: str, repeats: int, max_step: float) -> None:
@@ -277,12 +283,16 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
         print(f"   {label} against Drake at matched accuracy:")
         for r in rows:
             d_wall, note = _drake_cost_at(drake, r.error)
-            print(f"     rtol {r.tol:7.0e}  error {r.error:9.2e}: whole run {r.whole:7.4f} s "
-                  f"vs Drake {d_wall:7.4f} s, ratio {r.whole / d_wall:5.2f}{note}")
+            print(f"     rtol {r.tol:7.0e}  error {r.error:9.2e}: whole run CPU {r.cpu:7.4f} s "
+                  f"vs Drake {d_wall:7.4f} s, ratio {r.cpu / d_wall:5.2f}{note}")
         per_pp = min(r.integration / r.nfev for r in rows)
         per_d = min(r.integration / r.nfev for r in drake)
+        cpu_pp = min(r.cpu / r.nfev for r in rows)
+        cpu_d = min(r.cpu / r.nfev for r in drake)
         print(f"   cost per vector-field evaluation: {label} {per_pp * 1e6:.2f} us, Drake "
-              f"{per_d * 1e6:.2f} us, ratio {per_pp / per_d:.2f}")
+              f"{per_d * 1e6:.2f} us, ratio {per_pp / per_d:.2f} (integration wall time); "
+              f"whole-call CPU {cpu_pp * 1e6:.2f} vs {cpu_d * 1e6:.2f} us, ratio "
+              f"{cpu_pp / cpu_d:.2f}")
     print()
 
 
