@@ -289,10 +289,10 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
         per_d = min(r.integration / r.nfev for r in drake)
         cpu_pp = min(r.cpu / r.nfev for r in rows)
         cpu_d = min(r.cpu / r.nfev for r in drake)
-        print(f"   cost per vector-field evaluation: {label} {per_pp * 1e6:.2f} us, Drake "
-              f"{per_d * 1e6:.2f} us, ratio {per_pp / per_d:.2f} (integration wall time); "
-              f"whole-call CPU {cpu_pp * 1e6:.2f} vs {cpu_d * 1e6:.2f} us, ratio "
-              f"{cpu_pp / cpu_d:.2f}")
+        print(f"   cost per vector-field evaluation (whole-call CPU time / nfev): {label} "
+              f"{cpu_pp * 1e6:.2f} us, Drake {cpu_d * 1e6:.2f} us, ratio {cpu_pp / cpu_d:.2f}; "
+              f"in integration wall time {per_pp * 1e6:.2f} vs {per_d * 1e6:.2f} us, ratio "
+              f"{per_pp / per_d:.2f}")
     print()
 
 
