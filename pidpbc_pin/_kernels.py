@@ -122,17 +122,19 @@ def torque_exact_numpy(
 def _load_compiled() -> None:
     """Import the Numba kernel (:mod:`pidpbc_pin._kernels_numba`) and set the two names.
 
-    Without a working Numba the NumPy path serves, with a warning: it is several times slower.
+    Without a working Numba the NumPy path serves, with a warning: it is an order of magnitude
+    slower (about 20x per torque of the 2-DOF inclined cart-pendulum).
     """
     global HAVE_NUMBA, torque_exact_compiled
     try:
         from . import _kernels_numba
-    except (ImportError, OSError) as exc:  # pragma: no cover - numba missing or broken
+    except (ImportError, OSError) as exc:  # numba missing or broken
         import warnings
 
         warnings.warn(
             f"Numba could not be imported ({exc}); the torque law runs on its NumPy path, "
-            "several times slower. Reinstall numba (a dependency of pidpbc_pin) to fix this.",
+            "an order of magnitude slower. Reinstall numba (a dependency of pidpbc_pin) to "
+            "fix this.",
             RuntimeWarning,
             stacklevel=3,
         )
