@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import os
-import xml.etree.ElementTree as ET
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,22 +35,17 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from .errors import ActuationError, ConfigurationError, URDFError, URDFFileNotFound
+from . import _urdf
+from ._urdf import INERTIA_RTOL, MeshNotFoundWarning
+from .errors import ActuationError, ConfigurationError, URDFError
 
-__all__ = ["DEFAULT_PRISMATIC_SPAN", "Robot", "Spring"]
+__all__ = ["DEFAULT_PRISMATIC_SPAN", "INERTIA_RTOL", "MeshNotFoundWarning", "Robot", "Spring"]
 
 #: Half-width [m] of the default sampling box of a prismatic joint without finite limits.
 DEFAULT_PRISMATIC_SPAN = 1.0
 
 #: Joint limits larger than this (in absolute value) are treated as "no limit".
 _UNLIMITED = 1e3
-
-_SUPPORTED_TYPES = {"revolute", "continuous", "prismatic", "fixed"}
-_OUTSIDE_TYPES = {
-    "floating": "a floating joint has 6 DOF (a free-flying base)",
-    "planar": "a planar joint has 3 DOF",
-    "spherical": "a spherical joint has 3 DOF",
-}
 
 
 @dataclass(frozen=True)
@@ -66,151 +61,6 @@ class Spring:
     rest: float = 0.0
 
 
-def _short_source(urdf: str) -> str:
-    return "URDF string" if "<" in urdf else urdf
-
-
-def _read_urdf_text(urdf: str | os.PathLike[str]) -> tuple[str, str | None]:
-    """Return (xml_text, path or None). A string containing '<' is XML, else a path."""
-    if isinstance(urdf, os.PathLike) or (isinstance(urdf, str) and "<" not in urdf):
-        path = os.fspath(urdf)
-        if not os.path.isfile(path):
-            raise URDFFileNotFound(path)
-        with open(path, encoding="utf-8") as f:
-            return f.read(), path
-    if not isinstance(urdf, str):
-        raise URDFError(f"expected a URDF path or XML string, got {type(urdf).__name__}")
-    return urdf, None
-
-
-@dataclass(frozen=True)
-class _UrdfInfo:
-    robot_name: str
-    joint_types: dict[str, str]  # every joint, URDF order
-    joint_parent: dict[str, str]
-    joint_child: dict[str, str]
-    transmission_joints: tuple[str, ...]
-
-
-def _check_inertial(link: ET.Element, source: str) -> None:
-    name = link.get("name", "?")
-    inertial = link.find("inertial")
-    if inertial is None:
-        return
-    mass_el = inertial.find("mass")
-    if mass_el is not None:
-        try:
-            mass = float(mass_el.get("value", "0"))
-        except ValueError as exc:
-            raise URDFError(
-                f"link {name!r} has a non-numeric mass {mass_el.get('value')!r}",
-                source,
-                link=name,
-            ) from exc
-        if not math.isfinite(mass) or mass < 0.0:
-            raise URDFError(
-                f"link {name!r} has mass {mass}: a mass must be finite and >= 0",
-                source,
-                link=name,
-            )
-    inertia = inertial.find("inertia")
-    if inertia is not None:
-        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
-        try:
-            ixx, ixy, ixz, iyy, iyz, izz = (float(inertia.get(k, "0")) for k in keys)
-        except ValueError as exc:
-            raise URDFError(f"link {name!r} has a non-numeric inertia", source, link=name) from exc
-        if min(ixx, iyy, izz) < 0.0:
-            raise URDFError(
-                f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
-                f"{ixx:.3g}, {iyy:.3g}, {izz:.3g}): not physical",
-                source,
-                link=name,
-            )
-        # Tensors that are merely indefinite through rounding are common in real URDFs
-        # (e.g. massless sensor links on fixed joints); whether they harm the dynamics is
-        # decided on M(q) itself in Robot._check_mass_matrix.
-
-
-def _parse_urdf(xml: str, source: str) -> _UrdfInfo:
-    """Validate the URDF before Pinocchio sees it, with errors that name the cause."""
-    try:
-        root = ET.fromstring(xml)
-    except ET.ParseError as exc:
-        raise URDFError(f"malformed XML: {exc}", source) from exc
-    if root.tag != "robot":
-        raise URDFError(f"root element is <{root.tag}>, expected <robot>", source)
-    links = set()
-    for link in root.findall("link"):
-        lname = link.get("name")
-        if not lname:
-            raise URDFError("a <link> has no name attribute", source)
-        links.add(lname)
-        _check_inertial(link, source)
-    if not links:
-        raise URDFError("the URDF has no <link>", source)
-    types: dict[str, str] = {}
-    parents: dict[str, str] = {}
-    children: dict[str, str] = {}
-    for joint in root.findall("joint"):
-        jname = joint.get("name")
-        if not jname:
-            raise URDFError("a <joint> has no name attribute", source)
-        jtype = joint.get("type", "")
-        parent = joint.find("parent")
-        child = joint.find("child")
-        plink = parent.get("link") if parent is not None else None
-        clink = child.get("link") if child is not None else None
-        if plink is None:
-            raise URDFError(f"joint {jname!r} has no <parent link=...>", source, joint=jname)
-        if clink is None:
-            raise URDFError(f"joint {jname!r} has no <child link=...>", source, joint=jname)
-        if plink not in links:
-            raise URDFError(
-                f"joint {jname!r} names parent link {plink!r}, which does not exist",
-                source,
-                joint=jname,
-                link=plink,
-            )
-        if clink not in links:
-            raise URDFError(
-                f"joint {jname!r} names child link {clink!r}, which does not exist",
-                source,
-                joint=jname,
-                link=clink,
-            )
-        if jtype in _OUTSIDE_TYPES:
-            raise URDFError(
-                f"joint {jname!r} is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC "
-                "class needs one-DOF joints whose actuators act on joint coordinates (A1)",
-                source,
-                joint=jname,
-            )
-        if jtype not in _SUPPORTED_TYPES:
-            raise URDFError(
-                f"joint {jname!r} has unknown type {jtype!r}; expected one of "
-                + ", ".join(sorted(_SUPPORTED_TYPES)),
-                source,
-                joint=jname,
-            )
-        if joint.find("mimic") is not None:
-            raise URDFError(
-                f"joint {jname!r} is a mimic joint: it couples coordinates by a constraint, "
-                "which is outside the class of Romero et al. 2018 (independent coordinates)",
-                source,
-                joint=jname,
-            )
-        types[jname] = jtype
-        parents[jname] = plink
-        children[jname] = clink
-    trans: list[str] = []
-    for tr in root.findall("transmission"):
-        for j in tr.findall("joint"):
-            if j.get("name"):
-                trans.append(j.get("name"))  # type: ignore[arg-type]
-    return _UrdfInfo(root.get("name", "robot"), types, parents, children, tuple(trans))
-
-
 def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     x, w = np.polynomial.legendre.leggauss(k)
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
@@ -218,6 +68,59 @@ def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
 
 _GL12 = _gauss_legendre_01(12)
 _GL24 = _gauss_legendre_01(24)
+
+
+def _check_actuated_names(actuated: Any) -> list[str]:
+    """``actuated`` as a list of joint names: one name or a sequence of names."""
+    if isinstance(actuated, str):
+        return [actuated]
+    if isinstance(actuated, (bytes, Mapping)) or not isinstance(actuated, Iterable):
+        raise ActuationError(
+            "actuated must be a joint name or a sequence of joint names, got "
+            f"{type(actuated).__name__}: {actuated!r:.80}"
+        )
+    names = list(actuated)
+    for i, j in enumerate(names):
+        if not isinstance(j, str):
+            raise ActuationError(
+                f"actuated[{i}] must be a joint name (str), got {type(j).__name__}: {j!r:.80}"
+            )
+    return names
+
+
+def _check_gravity(gravity: Any) -> np.ndarray:
+    try:
+        g = np.asarray(gravity, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        g = None
+    if g is None or g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ConfigurationError(
+            f"gravity must be 3 finite numbers [m/s^2] (e.g. (0, 0, -9.81)), got {gravity!r:.80}"
+        )
+    return g
+
+
+def _check_spring(jname: str, spec: Any) -> Spring:
+    """A :class:`Spring` from k, (k,), (k, rest) or a Spring, each number real and finite."""
+    if isinstance(spec, Spring):
+        parts: tuple[Any, ...] = (spec.stiffness, spec.rest)
+    elif isinstance(spec, (tuple, list, np.ndarray)):
+        parts = tuple(spec)
+    else:
+        parts = (spec,)
+    ok = 1 <= len(parts) <= 2 and all(
+        isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+        for x in parts
+    )
+    if ok:
+        sp = Spring(*(float(x) for x in parts))
+        ok = math.isfinite(sp.stiffness) and math.isfinite(sp.rest)
+    if not ok:
+        raise ConfigurationError(
+            f"springs[{jname!r}] must be a finite stiffness k [N/m or N m/rad] or a pair "
+            f"(k, rest), got {spec!r:.80}"
+        )
+    return sp
 
 
 class Robot:
@@ -252,14 +155,51 @@ class Robot:
         package_dirs: Sequence[str] = (),
         name: str | None = None,
         source: str | None = None,
+        visual_model: pin.GeometryModel | None = None,
+        load_notes: Sequence[str] = (),
     ) -> None:
         self.model = model
         self.name = name or model.name
         self.source = source
         self._urdf_xml = urdf_xml
         self._package_dirs = tuple(str(p) for p in package_dirs)
-        self._visual_model: pin.GeometryModel | None = None
+        self._visual_model: pin.GeometryModel | None = visual_model
+        #: What loading changed or reported (namespace removed, world link added,
+        #: Pinocchio's messages...), in order.
+        self.load_notes: tuple[str, ...] = tuple(load_notes)
 
+        joint_names, kinds = self._movable_joints(model, source)
+        self.joint_names: tuple[str, ...] = tuple(joint_names)
+        self._set_actuation(_check_actuated_names(actuated))
+
+        # idx[i] = Pinocchio velocity index of our coordinate i.
+        jid_of = {model.names[j]: j for j in range(1, model.njoints)}
+        kind_of = dict(zip(self.joint_names, kinds, strict=False))
+        self._idx = np.array([model.joints[jid_of[c]].idx_v for c in self.coordinate_names])
+        self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
+        # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
+        pa = self._idx[self.s :][:, None]
+        pu = self._idx[: self.s][None, :]
+        self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
+        self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
+        self._plain_config = model.nq == model.nv  # no continuous joint
+        self._neutral = pin.neutral(model)
+
+        if gravity is not None:
+            model.gravity = pin.Motion(np.concatenate([_check_gravity(gravity), np.zeros(3)]))
+        self.gravity = np.array(model.gravity.linear, dtype=float)
+        self.gravity.setflags(write=False)
+        self._set_springs(springs)
+
+        self.data = model.createData()
+        self._model0 = pin.Model(model)
+        self._model0.gravity = pin.Motion.Zero()
+        self._data0 = self._model0.createData()
+        self._check_mass_matrix()
+
+    @staticmethod
+    def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], list[str]]:
+        """Names and kinds of the model's joints, each checked to be one-DOF (A1)."""
         joint_names: list[str] = []
         kinds: list[str] = []
         for jid in range(1, model.njoints):
@@ -293,9 +233,10 @@ class Robot:
             kinds.append(kind)
         if not joint_names:
             raise URDFError("the robot has no movable joint", source)
-        self.joint_names: tuple[str, ...] = tuple(joint_names)
+        return joint_names, kinds
 
-        actuated = list(actuated)
+    def _set_actuation(self, actuated: list[str]) -> None:
+        """q_u: the unactuated joints in tree order; q_a: the actuated ones in the order given."""
         if not actuated:
             raise ActuationError("the set of actuated joints is empty", self.joint_names)
         seen = set()
@@ -310,59 +251,31 @@ class Robot:
                 f"every joint is actuated ({len(seen)} of {len(seen)}): the robot is fully "
                 "actuated, not underactuated; leave at least one joint unactuated"
             )
-        self.actuated_joints = tuple(j for j in self.joint_names if j in seen)
+        self.actuated_joints = tuple(actuated)
         self.unactuated_joints = tuple(j for j in self.joint_names if j not in seen)
         self.coordinate_names = self.unactuated_joints + self.actuated_joints
         self.n = len(self.coordinate_names)
         self.m = len(self.actuated_joints)
         self.s = self.n - self.m
 
-        # idx[i] = Pinocchio velocity index of our coordinate i.
-        jid_of = {model.names[j]: j for j in range(1, model.njoints)}
-        kind_of = dict(zip(self.joint_names, kinds, strict=False))
-        self._idx = np.array([model.joints[jid_of[c]].idx_v for c in self.coordinate_names])
-        self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
-        # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
-        pa = self._idx[self.s :][:, None]
-        pu = self._idx[: self.s][None, :]
-        self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
-        self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
-        self._plain_config = model.nq == model.nv  # no continuous joint
-        self._neutral = pin.neutral(model)
-
-        if gravity is not None:
-            g = np.asarray(gravity, dtype=float).reshape(-1)
-            if g.shape != (3,) or not np.all(np.isfinite(g)):
-                raise ConfigurationError(f"gravity must be 3 finite numbers, got {gravity!r}")
-            model.gravity = pin.Motion(np.concatenate([g, np.zeros(3)]))
-        self.gravity = np.array(model.gravity.linear, dtype=float)
-        self.gravity.setflags(write=False)
-
+    def _set_springs(self, springs: Mapping[str, Any] | None) -> None:
+        if springs is not None and not isinstance(springs, Mapping):
+            raise ConfigurationError(
+                f"springs must be a mapping {{joint: k or (k, rest)}}, got "
+                f"{type(springs).__name__}: {springs!r:.80}"
+            )
         self.springs: dict[str, Spring] = {}
         k = np.zeros(self.n)
         rest = np.zeros(self.n)
         for jname, spec in dict(springs or {}).items():
-            if jname not in self.coordinate_names:
+            if not isinstance(jname, str) or jname not in self.coordinate_names:
                 raise ActuationError(f"spring on unknown joint {jname!r}", self.joint_names)
-            sp = (
-                spec
-                if isinstance(spec, Spring)
-                else (Spring(*spec) if isinstance(spec, (tuple, list)) else Spring(float(spec)))
-            )
-            sp = Spring(float(sp.stiffness), float(sp.rest))
-            if not (math.isfinite(sp.stiffness) and math.isfinite(sp.rest)):
-                raise ConfigurationError(f"spring on {jname!r} must be finite, got {spec!r}")
+            sp = _check_spring(jname, spec)
             self.springs[jname] = sp
             i = self.coordinate_names.index(jname)
             k[i], rest[i] = sp.stiffness, sp.rest
         self._k, self._rest = k, rest
         self._has_springs = bool(np.any(k != 0.0))
-
-        self.data = model.createData()
-        self._model0 = pin.Model(model)
-        self._model0.gravity = pin.Motion.Zero()
-        self._data0 = self._model0.createData()
-        self._check_mass_matrix()
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -378,10 +291,25 @@ class Robot:
     ) -> Robot:
         """Load a robot from a URDF file path or an XML string.
 
+        Coordinates: q = (q_u, q_a) with q_u the unactuated joints in the URDF tree's order
+        and q_a the actuated joints **in the order of** ``actuated`` (in tree order when they
+        are read from ``<transmission>`` elements); :attr:`coordinate_names` says which is
+        which.
+
+        Files as real users have them load: the text is decoded as its byte-order mark or
+        XML declaration says (UTF-8, UTF-16, Latin-1...); a default XML namespace is
+        removed; an undeclared parent link ``world`` is added as the fixed world frame; a
+        visual mesh that cannot be found is drawn as a primitive (see :attr:`visual_model`).
+        Each such change is listed in :attr:`load_notes`. Every inertial and joint is
+        validated first (finite numbers, positive mass for a body with inertia, a positive
+        semi-definite inertia satisfying the triangle inequality up to
+        :data:`INERTIA_RTOL`, lower <= upper limits, no unexpanded xacro).
+
         Args:
-            urdf: path to a ``.urdf`` file, or the XML itself (any string containing ``<``).
-            actuated: names of the actuated joints. When ``None``, they are read from the
-                URDF's ``<transmission>`` elements.
+            urdf: path to a ``.urdf`` file, the XML itself (any string containing ``<``) or
+                its bytes.
+            actuated: names of the actuated joints, in the order wanted for q_a. When
+                ``None``, they are read from the URDF's ``<transmission>`` elements.
             gravity: gravity vector [m/s^2], default ``(0, 0, -9.81)``.
             springs: joint springs ``{joint: k}`` or ``{joint: (k, rest)}``, k in [N/m] or
                 [N m/rad].
@@ -389,13 +317,17 @@ class Robot:
             name: robot name (default: the URDF's).
 
         Raises:
-            URDFError: missing file, malformed XML, dangling links, joints outside the class.
-            ActuationError: unknown, empty or complete actuated set.
+            URDFError: missing or binary file, malformed XML, unexpanded xacro, non-physical
+                inertials, bad joint numbers, dangling links, joints outside the class, or
+                Pinocchio refusing the file (its own messages are in the error).
+            ActuationError: unknown, empty or complete actuated set, or not joint names.
+            ConfigurationError: bad ``gravity`` or ``springs``.
         """
-        xml, path = _read_urdf_text(urdf)
-        source = path or _short_source(xml)
-        info = _parse_urdf(xml, source)
+        xml, path = _urdf.read_urdf(urdf)
+        source = path or _urdf.short_source(xml)
+        info = _urdf.parse_urdf(xml, source)
         movable = [j for j, t in info.joint_types.items() if t != "fixed"]
+        from_transmissions = actuated is None
         if actuated is None:
             if not info.transmission_joints:
                 raise ActuationError(
@@ -405,15 +337,15 @@ class Robot:
                 )
             actuated = list(info.transmission_joints)
         else:
-            if isinstance(actuated, str):
-                actuated = [actuated]
+            actuated = _check_actuated_names(actuated)
             for j in actuated:
                 if j in info.joint_types and info.joint_types[j] == "fixed":
                     raise ActuationError(f"joint {j!r} is fixed and cannot be actuated", movable)
-        try:
-            model = pin.buildModelFromXML(xml)
-        except Exception as exc:  # Pinocchio/urdfdom raise RuntimeError or ValueError
-            raise URDFError(f"Pinocchio could not build the model: {exc}", source) from exc
+        model, messages = _urdf.build_model(info.xml, source)
+        if from_transmissions:
+            order = {model.names[j]: j for j in range(model.njoints)}
+            actuated = sorted(actuated, key=lambda j: order.get(j, len(order)))
+        notes = list(info.notes) + [f"Pinocchio: {m}" for m in messages]
         if path is not None:
             dirs = [str(p) for p in package_dirs] + [str(Path(path).resolve().parent)]
         else:
@@ -427,6 +359,80 @@ class Robot:
             package_dirs=dirs,
             name=name or info.robot_name,
             source=source,
+            load_notes=notes,
+        )
+
+    @classmethod
+    def from_model(
+        cls,
+        model: pin.Model,
+        actuated: Sequence[str],
+        visual_model: pin.GeometryModel | None = None,
+        *,
+        gravity: Iterable[float] | None = None,
+        springs: Mapping[str, Any] | None = None,
+        name: str | None = None,
+    ) -> Robot:
+        """A robot from a ``pinocchio.Model`` (copied; the caller's model is not changed).
+
+        Args:
+            model: the kinematic tree, one-DOF revolute or prismatic joints only.
+            actuated: actuated joint names, in the order wanted for q_a.
+            visual_model: its visual ``pinocchio.GeometryModel``; ``None`` draws one
+                primitive per body from the inertias (see :attr:`visual_model`).
+            gravity, springs, name: as in :meth:`from_urdf` (gravity defaults to the
+                model's).
+
+        Raises:
+            ConfigurationError: ``model`` or ``visual_model`` of the wrong type.
+            URDFError, ActuationError: as :meth:`from_urdf`.
+        """
+        if not isinstance(model, pin.Model):
+            raise ConfigurationError(
+                f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
+            )
+        if visual_model is not None and not isinstance(visual_model, pin.GeometryModel):
+            raise ConfigurationError(
+                "visual_model must be a pinocchio.GeometryModel or None, got "
+                f"{type(visual_model).__name__}"
+            )
+        source = f"pinocchio.Model {model.name!r}"
+        return cls(
+            pin.Model(model),
+            _check_actuated_names(actuated),
+            gravity=gravity,
+            springs=springs,
+            name=name or model.name,
+            source=source,
+            visual_model=visual_model,
+        )
+
+    @classmethod
+    def from_robot_wrapper(
+        cls,
+        wrapper: Any,
+        actuated: Sequence[str],
+        *,
+        gravity: Iterable[float] | None = None,
+        springs: Mapping[str, Any] | None = None,
+        name: str | None = None,
+    ) -> Robot:
+        """A robot from a ``pinocchio.RobotWrapper`` (its model and visual model).
+
+        Raises:
+            ConfigurationError: ``wrapper`` has no ``model`` of type ``pinocchio.Model``.
+        """
+        model = getattr(wrapper, "model", None)
+        if not isinstance(model, pin.Model):
+            raise ConfigurationError(
+                "wrapper must be a pinocchio.RobotWrapper (with a .model), got "
+                f"{type(wrapper).__name__}"
+            )
+        visual = getattr(wrapper, "visual_model", None)
+        if not isinstance(visual, pin.GeometryModel):
+            visual = None
+        return cls.from_model(
+            model, actuated, visual, gravity=gravity, springs=springs, name=name
         )
 
     @classmethod
@@ -803,24 +809,51 @@ class Robot:
     # ------------------------------------------------------------------ geometry
     @property
     def visual_model(self) -> pin.GeometryModel:
-        """Visual geometry (``pin.GeometryModel``), loaded on first use."""
+        """Visual geometry (``pin.GeometryModel``), loaded on first use; it never fails.
+
+        A mesh file that cannot be found (``package://`` without the package directory,
+        a relative path that is not there) is replaced by a primitive with the link's
+        inertial: a solid box of the same principal moments, a sphere for a point mass,
+        with a :class:`MeshNotFoundWarning` naming the files. When Pinocchio cannot load
+        the visuals even so (an unreadable mesh), every mesh is replaced; a robot not built
+        from a URDF (:meth:`from_model` without visuals) gets one primitive per body.
+        """
         if self._visual_model is None:
             if self._urdf_xml is None:
-                raise URDFError("this robot was not built from a URDF: no visual geometry")
-            try:
-                self._visual_model = pin.buildGeomFromUrdfString(
-                    self.model,
-                    self._urdf_xml,
-                    pin.GeometryType.VISUAL,
-                    package_dirs=list(self._package_dirs),
-                )
-            except Exception as exc:
-                raise URDFError(f"could not load the visual geometry: {exc}", self.source) from exc
+                self._visual_model = _urdf.primitive_geometry(self.model)
+            else:
+                self._visual_model = self._load_visuals()
         return self._visual_model
+
+    def _load_visuals(self) -> pin.GeometryModel:
+        dirs = list(self._package_dirs)
+        source = self.source or self.name
+        reason = ""
+        try:
+            text = _urdf.normalise(self._urdf_xml or "", source)[1]
+        except URDFError as exc:  # pragma: no cover - the text loaded once already
+            reason, text = str(exc), ""
+        for replace_all in (False, True) if text else ():
+            xml = _urdf.visual_xml(text, dirs, source, replace_all=replace_all)
+            try:
+                with _urdf.captured_stderr():
+                    return pin.buildGeomFromUrdfString(
+                        self.model, xml, pin.GeometryType.VISUAL, package_dirs=dirs
+                    )
+            except Exception as exc:  # Pinocchio/assimp: unreadable mesh, bad geometry
+                reason = str(exc)
+        warnings.warn(
+            f"could not load the visual geometry ({reason}); drawn as one primitive per body "
+            f"({source})",
+            MeshNotFoundWarning,
+            stacklevel=3,
+        )
+        return _urdf.primitive_geometry(self.model)
 
     @property
     def urdf_xml(self) -> str | None:
-        """The URDF text the robot was built from."""
+        """The URDF text the robot was built from, as read (decoded, before the changes
+        listed in :attr:`load_notes`); ``None`` for :meth:`from_model`."""
         return self._urdf_xml
 
     # ------------------------------------------------------------------ checks

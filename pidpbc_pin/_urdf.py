@@ -1,0 +1,702 @@
+"""URDF text as real files have it: decoding, normalisation, validation, Pinocchio's messages.
+
+Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps, in order:
+
+1. **Decoding** (:func:`read_urdf`): bytes are decoded the way the XML specification says
+   (appendix F): a byte-order mark (UTF-8, UTF-16 LE/BE, UTF-32) wins, then the
+   ``encoding`` of the XML declaration, then UTF-8. A file that is not text (NUL bytes, or
+   bytes that are not valid in the declared encoding) is a :class:`URDFError`.
+2. **Normalisation** (:func:`normalise`): the XML declaration is dropped (Pinocchio gets
+   UTF-8 text), a default XML namespace (``<robot xmlns="...">``, as Drake writes) is
+   removed from the element names, and a parent link named ``world`` that the file never
+   declares (Drake's and others' convention) is added as an empty link, i.e. the fixed
+   world frame. Each change is recorded in a note (``Robot.load_notes``).
+3. **Validation**: unexpanded xacro, every inertial (finite numbers, positive mass for a
+   body that carries inertia, a positive semi-definite tensor whose principal moments
+   satisfy the triangle inequality), every joint (finite origin, finite nonzero axis,
+   numeric limits with lower <= upper), each a :class:`URDFError` naming the link or joint
+   and the value.
+4. **Pinocchio** (:func:`build_model`): urdfdom prints its reasons on the C ``stderr``
+   only; file descriptor 2 is redirected to a temporary file around the parse so they go
+   into the exception (or into the notes when the model loads anyway).
+
+Visual geometry (:func:`visual_xml`): a mesh file that cannot be found is replaced by a box
+with the principal moments of the link's inertial (or a sphere for a point mass), with a
+warning naming the file, so that drawing a robot never fails after a simulation ran.
+"""
+
+from __future__ import annotations
+
+import codecs
+import contextlib
+import math
+import os
+import re
+import sys
+import tempfile
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import URDFError, URDFFileNotFound
+
+#: Relative tolerance for CAD rounding in the inertia checks: a tensor is accepted when its
+#: smallest principal moment is >= -INERTIA_RTOL times the largest and
+#: I1 + I2 >= I3 - INERTIA_RTOL * I3 for the principal moments I1 <= I2 <= I3. Moments
+#: printed with 4 significant digits carry relative errors up to 5e-4 each, so a thin rod
+#: (I1 ~ 0, I2 = I3) rounded that way stays accepted.
+INERTIA_RTOL = 1e-3
+
+#: Density [kg/m^3] of the sphere drawn for a point mass whose mesh is missing (water).
+PRIMITIVE_DENSITY = 1000.0
+
+XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
+
+_SUPPORTED_TYPES = {"revolute", "continuous", "prismatic", "fixed"}
+_OUTSIDE_TYPES = {
+    "floating": "a floating joint has 6 DOF (a free-flying base)",
+    "planar": "a planar joint has 3 DOF",
+    "spherical": "a spherical joint has 3 DOF",
+}
+_BOMS = (
+    (codecs.BOM_UTF32_LE, "utf-32-le"),
+    (codecs.BOM_UTF32_BE, "utf-32-be"),
+    (codecs.BOM_UTF8, "utf-8"),
+    (codecs.BOM_UTF16_LE, "utf-16-le"),
+    (codecs.BOM_UTF16_BE, "utf-16-be"),
+)
+_DECLARATION = re.compile(r"^\s*<\?xml\b[^>]*\?>", re.S)
+_DECLARED_ENCODING = re.compile(rb"^\s*<\?xml\b[^>]*?\bencoding\s*=\s*[\"']([A-Za-z0-9._-]+)")
+_XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|anon)\b")
+
+
+class MeshNotFoundWarning(UserWarning):
+    """A visual mesh file could not be found; a primitive shape is drawn instead."""
+
+
+def _known(encoding: str) -> bool:
+    try:
+        codecs.lookup(encoding)
+    except LookupError:
+        return False
+    return True
+
+
+def short_source(urdf: str) -> str:
+    return "URDF string" if "<" in urdf else urdf
+
+
+# ---------------------------------------------------------------------------- decoding
+def decode_xml_bytes(data: bytes, source: str) -> str:
+    """Decode the bytes of an XML file as the XML specification says (BOM, declaration)."""
+    encoding = None
+    for bom, name in _BOMS:
+        if data.startswith(bom):
+            encoding, data = name, data[len(bom) :]
+            break
+    if encoding is None:
+        if data.startswith(b"\x00<\x00?"):
+            encoding = "utf-16-be"
+        elif data.startswith(b"<\x00?\x00"):
+            encoding = "utf-16-le"
+        else:
+            match = _DECLARED_ENCODING.match(data)
+            encoding = match.group(1).decode("ascii") if match else "utf-8"
+            if _known(encoding) and codecs.lookup(encoding).name.startswith(("utf-16", "utf-32")):
+                # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
+                # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
+                encoding = "utf-8"
+            if b"\x00" in data:
+                raise URDFError(
+                    "the file is binary (it contains NUL bytes and no UTF-16/32 byte-order "
+                    "mark), not a URDF text file",
+                    source,
+                )
+    try:
+        codecs.lookup(encoding)
+    except LookupError as exc:
+        raise URDFError(
+            f"the XML declaration names the unknown encoding {encoding!r}", source
+        ) from exc
+    try:
+        text = data.decode(encoding)
+    except UnicodeDecodeError as exc:
+        declared = "declared" if encoding != "utf-8" else "default (no declaration)"
+        raise URDFError(
+            f"the file is not valid {encoding} text (the {declared} encoding): byte "
+            f"0x{data[exc.start]:02x} at offset {exc.start}; is it a binary file?",
+            source,
+        ) from exc
+    if "\x00" in text:
+        raise URDFError("the file is binary (it contains NUL characters), not XML", source)
+    return text
+
+
+def read_urdf(urdf: Any) -> tuple[str, str | None]:
+    """Return (xml_text, path or None). A string containing '<' is XML, else a path."""
+    if isinstance(urdf, (bytes, bytearray)):
+        return decode_xml_bytes(bytes(urdf), "URDF bytes"), None
+    if isinstance(urdf, os.PathLike) or (isinstance(urdf, str) and "<" not in urdf):
+        path = os.fspath(urdf)
+        if not isinstance(path, str):
+            path = os.fsdecode(path)
+        if os.path.isdir(path):
+            raise URDFError(f"the URDF path {path!r} is a directory, not a file", path)
+        if not os.path.isfile(path):
+            raise URDFFileNotFound(path)
+        with open(path, "rb") as f:
+            return decode_xml_bytes(f.read(), path), path
+    if not isinstance(urdf, str):
+        raise URDFError(
+            f"expected a URDF path, XML string or bytes, got {type(urdf).__name__}: {urdf!r:.60}"
+        )
+    if "\x00" in urdf:
+        raise URDFError("the URDF string contains NUL characters: not XML text", "URDF string")
+    return urdf, None
+
+
+# ---------------------------------------------------------------------------- normalisation
+@dataclass(frozen=True)
+class UrdfInfo:
+    """What the validation learnt from the file, and the text Pinocchio is given."""
+
+    robot_name: str
+    joint_types: dict[str, str]  # every joint, URDF order
+    joint_parent: dict[str, str]
+    joint_child: dict[str, str]
+    transmission_joints: tuple[str, ...]
+    xml: str  # normalised text
+    notes: tuple[str, ...]
+
+
+def _local(tag: str) -> tuple[str | None, str]:
+    if tag.startswith("{"):
+        ns, _, name = tag[1:].partition("}")
+        return ns, name
+    return None, tag
+
+
+def _check_xacro(root: ET.Element, source: str) -> None:
+    for el in root.iter():
+        if not isinstance(el.tag, str):
+            continue
+        ns, name = _local(el.tag)
+        if ns == XACRO_NAMESPACE or ns and ns.rstrip("/#").endswith("xacro"):
+            raise URDFError(
+                f"the file contains the xacro element <xacro:{name}>: it is a xacro "
+                "template, not a URDF; run xacro first (xacro in.urdf.xacro > out.urdf)",
+                source,
+            )
+        for key, val in el.attrib.items():
+            if _XACRO_SUBST.search(val):
+                raise URDFError(
+                    f"attribute {key}={val!r} of <{name}> is an unexpanded xacro expression; "
+                    "run xacro first (xacro in.urdf.xacro > out.urdf)",
+                    source,
+                )
+        if el.text and _XACRO_SUBST.search(el.text):
+            raise URDFError(
+                f"the text of <{name}> holds an unexpanded xacro expression "
+                f"{_XACRO_SUBST.search(el.text).group(0)!r}; run xacro first",  # type: ignore[union-attr]
+                source,
+            )
+
+
+def _parse_xml(text: str, source: str) -> ET.Element:
+    try:
+        return ET.fromstring(text)
+    except ET.ParseError as exc:
+        if "unbound prefix" in str(exc) and re.search(r"<xacro:", text):
+            raise URDFError(
+                "the file uses <xacro:...> elements: it is a xacro template, not a URDF; run "
+                "xacro first (xacro in.urdf.xacro > out.urdf)",
+                source,
+            ) from exc
+        raise URDFError(f"malformed XML: {exc}", source) from exc
+
+
+def _strip_default_namespace(root: ET.Element) -> str | None:
+    ns, name = _local(root.tag)
+    if ns is None:
+        return None
+    prefix = "{" + ns + "}"
+    for el in root.iter():
+        if isinstance(el.tag, str) and el.tag.startswith(prefix):
+            el.tag = el.tag[len(prefix) :]
+        for key in [k for k in el.attrib if k.startswith(prefix)]:
+            el.attrib[key[len(prefix) :]] = el.attrib.pop(key)
+    return ns
+
+
+def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
+    """(root, text for Pinocchio, notes): declaration dropped, default namespace removed,
+    an undeclared ``world`` parent link added."""
+    notes: list[str] = []
+    body = _DECLARATION.sub("", text, count=1)
+    root = _parse_xml(body, source)
+    _check_xacro(root, source)
+    changed = False
+    ns = _strip_default_namespace(root)
+    if ns is not None:
+        changed = True
+        notes.append(f"removed the default XML namespace {ns!r} from the element names")
+    if root.tag != "robot":
+        raise URDFError(f"root element is <{root.tag}>, expected <robot>", source)
+    links = {link.get("name") for link in root.findall("link")}
+    parents = [j.find("parent") for j in root.findall("joint")]
+    named = [p.get("link") for p in parents if p is not None]
+    if "world" in named and "world" not in links:
+        root.insert(0, ET.Element("link", {"name": "world"}))
+        changed = True
+        users = [j.get("name") for j, p in zip(root.findall("joint"), parents, strict=True)
+                 if p is not None and p.get("link") == "world"]
+        notes.append(
+            "the parent link 'world' of joint(s) " + ", ".join(repr(u) for u in users)
+            + " is not declared: added <link name=\"world\"/>, the fixed world frame"
+        )
+    xml = ET.tostring(root, encoding="unicode") if changed else body
+    return root, xml, notes
+
+
+# ---------------------------------------------------------------------------- numbers
+def _numbers(
+    text: str | None, count: int, default: str, what: str, source: str, **where: str
+) -> np.ndarray:
+    raw = default if text is None else text
+    try:
+        vals = [float(x) for x in raw.split()]
+    except ValueError as exc:
+        raise URDFError(f"{what} {raw!r} is not {count} numbers", source, **where) from exc
+    if len(vals) != count:
+        raise URDFError(f"{what} {raw!r} has {len(vals)} numbers; expected {count}", source,
+                        **where)
+    arr = np.array(vals)
+    if not np.all(np.isfinite(arr)):
+        raise URDFError(f"{what} {raw!r} is not finite (NaN or inf)", source, **where)
+    return arr
+
+
+def _origin(el: ET.Element | None, what: str, source: str, **where: str) -> tuple[Any, Any]:
+    if el is None:
+        return np.zeros(3), np.zeros(3)
+    xyz = _numbers(el.get("xyz"), 3, "0 0 0", f"{what} origin xyz", source, **where)
+    rpy = _numbers(el.get("rpy"), 3, "0 0 0", f"{what} origin rpy", source, **where)
+    return xyz, rpy
+
+
+def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+    """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), \
+        math.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+@dataclass(frozen=True)
+class Inertial:
+    """A link's inertial: mass [kg], COM xyz [m] and tensor (3, 3) [kg m^2] in the link
+    frame (``rotation`` is the inertial frame's orientation)."""
+
+    mass: float
+    com: np.ndarray
+    rotation: np.ndarray
+    inertia: np.ndarray
+
+
+def read_inertial(link: ET.Element, source: str) -> Inertial | None:
+    """The link's inertial, each number checked finite (URDFError naming link and value)."""
+    name = link.get("name", "?")
+    inertial = link.find("inertial")
+    if inertial is None:
+        return None
+    xyz, rpy = _origin(inertial.find("origin"), f"link {name!r} inertial", source, link=name)
+    mass_el = inertial.find("mass")
+    mass = 0.0
+    if mass_el is not None:
+        raw = mass_el.get("value", "0")
+        try:
+            mass = float(raw)
+        except ValueError as exc:
+            raise URDFError(f"link {name!r} has a non-numeric mass {raw!r}", source,
+                            link=name) from exc
+        if not math.isfinite(mass) or mass < 0.0:
+            raise URDFError(
+                f"link {name!r} has mass {mass}: a mass must be finite and >= 0", source,
+                link=name,
+            )
+    I = np.zeros((3, 3))
+    inertia = inertial.find("inertia")
+    if inertia is not None:
+        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+        vals = {}
+        for k in keys:
+            raw = inertia.get(k, "0")
+            try:
+                vals[k] = float(raw)
+            except ValueError as exc:
+                raise URDFError(f"link {name!r} has a non-numeric inertia {k}={raw!r}", source,
+                                link=name) from exc
+            if not math.isfinite(vals[k]):
+                raise URDFError(f"link {name!r} has a non-finite inertia {k}={raw!r}", source,
+                                link=name)
+        I = np.array(
+            [
+                [vals["ixx"], vals["ixy"], vals["ixz"]],
+                [vals["ixy"], vals["iyy"], vals["iyz"]],
+                [vals["ixz"], vals["iyz"], vals["izz"]],
+            ]
+        )
+    return Inertial(mass, xyz, rpy_matrix(rpy), I)
+
+
+def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertial | None:
+    """Physical validation of a link's inertial (module docstring, step 3).
+
+    ``sensor_frame``: the link hangs on a fixed joint (or is the root); a massless one is
+    accepted whatever its (tiny, often rounded) tensor, since it carries no dynamics.
+    """
+    name = link.get("name", "?")
+    inl = read_inertial(link, source)
+    if inl is None:
+        return None
+    I = inl.inertia
+    diag = np.diag(I)
+    if np.min(diag) < 0.0:
+        raise URDFError(
+            f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
+            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical",
+            source,
+            link=name,
+        )
+    if not np.any(I):
+        return inl
+    if inl.mass == 0.0:
+        if sensor_frame:
+            return inl
+        raise URDFError(
+            f"link {name!r} has mass 0 but a nonzero inertia tensor (ixx, iyy, izz = "
+            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): a body that carries inertia needs "
+            "a positive mass",
+            source,
+            link=name,
+        )
+    w = np.linalg.eigvalsh(I)
+    top = max(abs(float(w[-1])), 1e-300)
+    if w[0] < -INERTIA_RTOL * top:
+        raise URDFError(
+            f"link {name!r} has an inertia tensor that is not positive definite: principal "
+            f"moments {w[0]:.6g}, {w[1]:.6g}, {w[2]:.6g} kg m^2 (tolerance "
+            f"{INERTIA_RTOL:g} of the largest)",
+            source,
+            link=name,
+        )
+    if w[0] + w[1] < w[2] * (1.0 - INERTIA_RTOL):
+        raise URDFError(
+            f"link {name!r} has principal moments {w[0]:.6g}, {w[1]:.6g}, {w[2]:.6g} kg m^2 "
+            f"that violate the triangle inequality I1 + I2 >= I3 ({w[0] + w[1]:.6g} < "
+            f"{w[2]:.6g}, relative tolerance {INERTIA_RTOL:g}): no rigid body has them",
+            source,
+            link=name,
+        )
+    return inl
+
+
+def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float | None:
+    raw = limit.get(key)
+    if raw is None:
+        return None
+    try:
+        val = float(raw)
+    except ValueError as exc:
+        raise URDFError(f"joint {jname!r} has a non-numeric limit {key}={raw!r}", source,
+                        joint=jname) from exc
+    if math.isnan(val):
+        raise URDFError(f"joint {jname!r} has limit {key}={raw!r} (NaN)", source, joint=jname)
+    if key in ("effort", "velocity") and val < 0.0:
+        raise URDFError(
+            f"joint {jname!r} has a negative {key} limit {raw!r}; expected a value >= 0",
+            source, joint=jname,
+        )
+    return val
+
+
+def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
+    """Finite origin, finite nonzero axis, numeric limits with lower <= upper."""
+    _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
+    axis_el = joint.find("axis")
+    if axis_el is not None and joint.get("type") != "fixed":
+        axis = _numbers(axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source,
+                        joint=jname)
+        if not np.any(axis):
+            raise URDFError(f"joint {jname!r} has the zero axis {axis_el.get('xyz')!r}", source,
+                            joint=jname)
+    limit = joint.find("limit")
+    if limit is None:
+        return
+    vals = {k: _limit_value(limit, k, jname, source) for k in ("lower", "upper", "effort",
+                                                               "velocity")}
+    lo, hi = vals["lower"], vals["upper"]
+    if lo is not None and hi is not None and lo > hi:
+        raise URDFError(
+            f"joint {jname!r} has limits lower={limit.get('lower')} > upper="
+            f"{limit.get('upper')}; expected lower <= upper",
+            source,
+            joint=jname,
+        )
+
+
+def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, str, str, str]:
+    jname = joint.get("name")
+    if not jname:
+        raise URDFError("a <joint> has no name attribute", source)
+    jtype = joint.get("type", "")
+    parent = joint.find("parent")
+    child = joint.find("child")
+    plink = parent.get("link") if parent is not None else None
+    clink = child.get("link") if child is not None else None
+    if plink is None:
+        raise URDFError(f"joint {jname!r} has no <parent link=...>", source, joint=jname)
+    if clink is None:
+        raise URDFError(f"joint {jname!r} has no <child link=...>", source, joint=jname)
+    for role, lname in (("parent", plink), ("child", clink)):
+        if lname not in links:
+            raise URDFError(
+                f"joint {jname!r} names {role} link {lname!r}, which does not exist",
+                source, joint=jname, link=lname,
+            )
+    if jtype in _OUTSIDE_TYPES:
+        raise URDFError(
+            f"joint {jname!r} is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC "
+            "class needs one-DOF joints whose actuators act on joint coordinates (A1)",
+            source, joint=jname,
+        )
+    if jtype not in _SUPPORTED_TYPES:
+        raise URDFError(
+            f"joint {jname!r} has unknown type {jtype!r}; expected one of "
+            + ", ".join(sorted(_SUPPORTED_TYPES)),
+            source, joint=jname,
+        )
+    if joint.find("mimic") is not None:
+        raise URDFError(
+            f"joint {jname!r} is a mimic joint: it couples coordinates by a constraint, "
+            "which is outside the class of Romero et al. 2018 (independent coordinates)",
+            source, joint=jname,
+        )
+    check_joint_numbers(joint, jname, source)
+    return jname, jtype, plink, clink
+
+
+def parse_urdf(text: str, source: str) -> UrdfInfo:
+    """Normalise and validate the URDF before Pinocchio sees it, with errors naming the cause."""
+    root, xml, notes = normalise(text, source)
+    links: dict[str, ET.Element] = {}
+    for link in root.findall("link"):
+        lname = link.get("name")
+        if not lname:
+            raise URDFError("a <link> has no name attribute", source)
+        links[lname] = link
+    if not links:
+        raise URDFError("the URDF has no <link>", source)
+    types: dict[str, str] = {}
+    parents: dict[str, str] = {}
+    children: dict[str, str] = {}
+    for joint in root.findall("joint"):
+        jname, jtype, plink, clink = _check_joint(joint, set(links), source)
+        types[jname], parents[jname], children[jname] = jtype, plink, clink
+    moved = {c for j, c in children.items() if types[j] != "fixed"}
+    for lname, link in links.items():
+        check_inertial(link, source, sensor_frame=lname not in moved)
+    trans: list[str] = []
+    for tr in root.findall("transmission"):
+        for j in tr.findall("joint"):
+            if j.get("name"):
+                trans.append(j.get("name"))  # type: ignore[arg-type]
+    return UrdfInfo(root.get("name", "robot"), types, parents, children, tuple(trans), xml,
+                    tuple(notes))
+
+
+# ---------------------------------------------------------------------------- Pinocchio
+@contextlib.contextmanager
+def captured_stderr() -> Iterator[list[str]]:
+    """Redirect file descriptor 2 (C ``stderr``) to a temporary file; the list receives the
+    text written there. Process-wide while active (as is any C library's stderr)."""
+    out: list[str] = []
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError, AttributeError):
+        yield out
+        return
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield out
+        finally:
+            with contextlib.suppress(OSError, ValueError):
+                sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            out.append(tmp.read().decode("utf-8", errors="replace"))
+
+
+def pinocchio_messages(text: str) -> list[str]:
+    """urdfdom's 'Error: ...' / 'Warning: ...' lines, without the source locations."""
+    msgs = []
+    for line in text.splitlines():
+        line = line.strip()
+        if not line or line.startswith("at line"):
+            continue
+        line = re.sub(r"^(Error|Warning|Info|Debug):\s*", "", line)
+        if line and line not in msgs:
+            msgs.append(line)
+    return msgs
+
+
+def build_model(xml: str, source: str) -> tuple[Any, list[str]]:
+    """``pin.buildModelFromXML`` with urdfdom's messages captured: (model, messages)."""
+    import pinocchio as pin
+
+    error: Exception | None = None
+    with captured_stderr() as cap:
+        try:
+            model = pin.buildModelFromXML(xml)
+        except Exception as exc:  # Pinocchio/urdfdom raise RuntimeError or ValueError
+            error = exc
+    msgs = pinocchio_messages("".join(cap))
+    if error is not None:
+        why = "; ".join(msgs) if msgs else str(error)
+        raise URDFError(f"Pinocchio could not build the model: {why}", source) from error
+    return model, msgs
+
+
+# ---------------------------------------------------------------------------- visuals
+def primitive_shape(mass: float, inertia: np.ndarray) -> tuple[str, np.ndarray, np.ndarray]:
+    """(kind, sizes, R) of a shape with the given mass [kg] and inertia [kg m^2] about its COM.
+
+    A solid box of the same principal moments, sides
+    :math:`a_i = \\sqrt{6 (I_j + I_k - I_i) / m}` along the principal axes R (sides floored
+    at 2 % of the longest, so that a rod is drawn); a point mass (zero tensor) is a sphere of
+    density :data:`PRIMITIVE_DENSITY`; no mass: a sphere of 1 cm.
+    """
+    if not (mass > 0.0):
+        return "sphere", np.array([0.01]), np.eye(3)
+    w, R = np.linalg.eigh(0.5 * (inertia + inertia.T))
+    if np.linalg.det(R) < 0:
+        R[:, 0] = -R[:, 0]
+    sides = np.sqrt(np.maximum(6.0 * (w.sum() - 2.0 * w) / mass, 0.0))
+    if not np.any(sides > 0.0) or not np.all(np.isfinite(sides)):
+        radius = (3.0 * mass / (4.0 * math.pi * PRIMITIVE_DENSITY)) ** (1.0 / 3.0)
+        return "sphere", np.array([radius]), np.eye(3)
+    sides = np.maximum(sides, 0.02 * sides.max())
+    return "box", sides, R
+
+
+def _resolve_mesh(filename: str, dirs: Sequence[str]) -> str | None:
+    roots = list(dirs) + [p for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
+    if filename.startswith("package://"):
+        rel = filename[len("package://") :]
+        cands = [os.path.join(d, rel) for d in roots]
+    elif filename.startswith("file://"):
+        cands = [filename[len("file://") :]]
+    elif os.path.isabs(filename):
+        cands = [filename]
+    else:
+        cands = [os.path.join(d, filename) for d in roots]
+    return next((c for c in cands if os.path.isfile(c)), None)
+
+
+def _matrix_rpy(R: np.ndarray) -> np.ndarray:
+    import pinocchio as pin
+
+    return np.asarray(pin.rpy.matrixToRpy(R), dtype=float)
+
+
+def _primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Element]:
+    """(origin, geometry) elements of the primitive standing for a link's inertial."""
+    if inl is None:
+        kind, sizes, R, com, Rin = "sphere", np.array([0.01]), np.eye(3), np.zeros(3), np.eye(3)
+    else:
+        kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
+        com, Rin = inl.com, inl.rotation
+    rpy = _matrix_rpy(Rin @ R)
+    origin = ET.Element("origin", {"xyz": " ".join(repr(float(x)) for x in com),
+                                   "rpy": " ".join(repr(float(x)) for x in rpy)})
+    geometry = ET.Element("geometry")
+    if kind == "box":
+        ET.SubElement(geometry, "box", {"size": " ".join(repr(float(x)) for x in sizes)})
+    else:
+        ET.SubElement(geometry, "sphere", {"radius": repr(float(sizes[0]))})
+    return origin, geometry
+
+
+def visual_xml(xml: str, dirs: Sequence[str], source: str, replace_all: bool = False) -> str:
+    """The URDF text with every visual mesh that cannot be found (every mesh when
+    ``replace_all``) replaced by a primitive from the link's inertial, with a
+    :class:`MeshNotFoundWarning` naming the files."""
+    root = ET.fromstring(xml)
+    replaced: list[tuple[str, str]] = []
+    for link in root.findall("link"):
+        for visual in link.findall("visual"):
+            geom = visual.find("geometry")
+            mesh = geom.find("mesh") if geom is not None else None
+            if mesh is None:
+                continue
+            filename = mesh.get("filename", "")
+            if not replace_all and _resolve_mesh(filename, dirs) is not None:
+                continue
+            try:
+                inl = read_inertial(link, source)
+            except URDFError:
+                inl = None
+            origin, new_geom = _primitive_geometry_element(inl)
+            for old in visual.findall("origin") + [geom]:
+                visual.remove(old)
+            visual.insert(0, new_geom)
+            visual.insert(0, origin)
+            replaced.append((link.get("name", "?"), filename))
+    if not replaced:
+        return xml
+    what = "could not be loaded" if replace_all else "not found"
+    files = ", ".join(f"{f!r} (link {lk!r})" for lk, f in replaced)
+    searched = ", ".join(dirs) if dirs else "no package directories"
+    warnings.warn(
+        f"{len(replaced)} visual mesh(es) {what}: {files}; searched {searched}; drawn as "
+        "boxes (or spheres) with the links' inertias instead. Pass package_dirs=[...] to "
+        f"Robot.from_urdf to find them ({source})",
+        MeshNotFoundWarning,
+        stacklevel=4,
+    )
+    return ET.tostring(root, encoding="unicode")
+
+
+def primitive_geometry(model: Any) -> Any:
+    """A visual ``pin.GeometryModel`` of one primitive per body, from ``model.inertias``."""
+    import coal
+    import pinocchio as pin
+
+    gmodel = pin.GeometryModel()
+    for jid in range(1, model.njoints):
+        inertia = model.inertias[jid]
+        kind, sizes, R = primitive_shape(float(inertia.mass), np.array(inertia.inertia))
+        shape = coal.Box(*sizes) if kind == "box" else coal.Sphere(float(sizes[0]))
+        placement = pin.SE3(R, np.array(inertia.lever))
+        frame = next(
+            (k for k, f in enumerate(model.frames)
+             if f.parentJoint == jid and f.type == pin.FrameType.JOINT),
+            0,
+        )
+        obj = pin.GeometryObject(f"{model.names[jid]}_primitive", jid, frame, placement, shape)
+        obj.meshColor = np.array([0.6, 0.6, 0.65, 1.0])
+        gmodel.addGeometryObject(obj)
+    return gmodel
