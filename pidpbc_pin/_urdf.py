@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import URDFError, URDFFileNotFound
+from .errors import MeshNotFoundWarning, URDFError, URDFFileNotFound
 
 #: Relative tolerance for CAD rounding in the inertia checks: a tensor is accepted when its
 #: smallest principal moment is >= -INERTIA_RTOL times the largest and
@@ -72,10 +72,6 @@ _BOMS = (
 _DECLARATION = re.compile(r"^\s*<\?xml\b[^>]*\?>", re.S)
 _DECLARED_ENCODING = re.compile(rb"^\s*<\?xml\b[^>]*?\bencoding\s*=\s*[\"']([A-Za-z0-9._-]+)")
 _XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|anon)\b")
-
-
-class MeshNotFoundWarning(UserWarning):
-    """A visual mesh file could not be found; a primitive shape is drawn instead."""
 
 
 def _known(encoding: str) -> bool:

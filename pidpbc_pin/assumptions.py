@@ -63,6 +63,7 @@ from .robot import _UNLIMITED, Robot
 __all__ = [
     "CHUNK_BYTES",
     "IN_CLASS",
+    "MAX_SAMPLES",
     "TOL_EXACT",
     "TOL_RANK",
     "AssumptionReport",
@@ -83,6 +84,10 @@ TOL_RANK = 1e-8
 
 #: The assumptions whose conjunction is ``AssumptionReport.in_class`` (Props 1-3 of the paper).
 IN_CLASS = ("A1", "A2", "A3", "A4", "A6")
+
+#: Largest number of samples accepted by the checks (the sample array alone is then
+#: 8 n MAX_SAMPLES bytes: 16 MB for n = 2); the value is checked before allocating.
+MAX_SAMPLES = 1_000_000
 
 #: Memory budget [bytes] of the per-sample arrays held at once (about 4 n^2 + m s (s + m)
 #: numbers a sample); samples are processed in chunks within it.
@@ -455,7 +460,25 @@ def _resolve_domain(robot: Robot, domain: Any) -> tuple[np.ndarray, np.ndarray]:
 def _check_samples(samples: Any) -> int:
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise ConfigurationError(f"samples must be a positive integer, got {samples!r}")
+    if samples > MAX_SAMPLES:
+        raise ConfigurationError(
+            f"samples = {samples} exceeds the limit of {MAX_SAMPLES} sampled configurations "
+            "(checked before allocating; several seeds give more evidence at bounded memory)"
+        )
     return int(samples)
+
+
+def check_tolerance(value: Any, name: str, default: float) -> float:
+    """A relative tolerance: ``None`` (the default) or a real number in (0, 1)."""
+    if value is None:
+        return default
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not ok or not (0.0 < float(value) < 1.0):
+        raise ConfigurationError(
+            f"{name} must be a relative tolerance, a number in (0, 1) such as 1e-3, got "
+            f"{value!r:.60}"
+        )
+    return float(value)
 
 
 def _check_seed(seed: Any) -> int:
@@ -633,6 +656,7 @@ def check_assumptions(
     samples: int = 256,
     seed: int | None = 0,
     domain: Any = None,
+    tolerance: float | None = None,
 ) -> AssumptionReport:
     """Test assumptions A1-A4, A6, A8 and A9 of Romero et al. 2018 on sampled configurations.
 
@@ -699,12 +723,22 @@ def check_assumptions(
             arrays of size n in the order ``robot.coordinate_names`` [rad] or [m]; or a
             dict ``{joint: (lower, upper)}`` overriding the default box for some joints.
             ``lower == upper`` fixes a coordinate.
+        tolerance: relative tolerance of the identities A2, A3, A4, A6 and A8 (default
+            :data:`TOL_EXACT` = 1e-8; A9's margin keeps :data:`TOL_RANK`). The residuals
+            are dimensionless: for a model written from parameters they are rounding,
+            1e-16 to 1e-13; a CAD export whose centres of mass sit a distance d off their
+            axes on links of length l gives residuals of the order of (d / l) times the
+            mass ratio involved (a 48 um offset on a 0.3 m inertia-wheel pendulum: 5e-5
+            for A8, 3e-4 for A2). A tolerance of 1e-3 accepts such files as "in the class
+            up to 0.1 %"; the controller then rests on an approximation of that size.
+            A number in (0, 1).
 
     Returns:
         An :class:`AssumptionReport`; ``report.in_class`` is A1-A4 and A6 all holding.
 
     Raises:
-        ConfigurationError: invalid ``samples``, ``seed`` or ``domain``.
+        ConfigurationError: invalid ``samples`` (at most :data:`MAX_SAMPLES`), ``seed``,
+            ``domain`` or ``tolerance``.
         URDFError: Pinocchio's quantities are non-finite or m_aa is singular at a sample.
 
     Cost per sample: one ``crba``, n ``computeRNEADerivatives`` (the dominant term), three
@@ -727,6 +761,7 @@ def check_assumptions(
         )
     samples = _check_samples(samples)
     seed = _check_seed(seed)
+    tol = check_tolerance(tolerance, "tolerance", TOL_EXACT)
     lo, hi = _resolve_domain(robot, domain)
     n, s, m = robot.n, robot.s, robot.m
     rng = np.random.default_rng(seed)
@@ -741,12 +776,12 @@ def check_assumptions(
     names = robot.coordinate_names
     N = samples
     results = [
-        _a1(robot),
-        _a2(robot, met, Q, N, L),
-        _a3(robot, met, Q, N, L),
-        _a4(robot, met, Q, names, s, N, ell, e0),
-        _a6(met, Q, names, s, N),
-        _a8(met, Q, s, N),
+        _a1(robot, tol),
+        _a2(robot, met, Q, N, L, tol),
+        _a3(robot, met, Q, N, L, tol),
+        _a4(robot, met, Q, names, s, N, ell, e0, tol),
+        _a6(met, Q, names, s, N, tol),
+        _a8(met, Q, s, N, tol),
         _a9(robot, met, Q, N, ell, e0),
     ]
     return AssumptionReport(
@@ -792,12 +827,12 @@ def _result(
     )
 
 
-def _a1(robot: Robot) -> AssumptionResult:
+def _a1(robot: Robot, tol: float = TOL_EXACT) -> AssumptionResult:
     return _result(
         "A1",
         True,
         0.0,
-        TOL_EXACT,
+        tol,
         None,
         f"structural: all {robot.n} coordinates are one-DOF joint coordinates and each of "
         f"the {robot.m} actuators acts on its own joint, so G = [0_{robot.s}x{robot.m}; "
@@ -810,34 +845,38 @@ def _unit(robot: Robot, i: int, L: float) -> str:
     return f"per L = {L:.3g} m" if robot.joint_kinds[i] == "prismatic" else "per rad"
 
 
-def _a2(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float) -> AssumptionResult:
+def _a2(
+    robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float, tol: float = TOL_EXACT
+) -> AssumptionResult:
     b = int(np.argmax(met.r2))
     r = float(met.r2[b])
     ki = int(met.k2[b])
     k = robot.coordinate_names[ki]
-    if r <= TOL_EXACT:
+    if r <= tol:
         msg = f"M does not depend on q_a: max |dM/dq_a|/|M| = {r:.3g} on {N} samples"
     else:
         msg = (
             f"M depends on actuated {k!r}: |dM/dq_{k}|/|M| = {r:.3g} {_unit(robot, ki, L)} "
             "at the worst sample"
         )
-    return _result("A2", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
+    return _result("A2", r <= tol, r, tol, Q[b], msg)
 
 
-def _a3(robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float) -> AssumptionResult:
+def _a3(
+    robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float, tol: float = TOL_EXACT
+) -> AssumptionResult:
     b = int(np.argmax(met.r3))
     r = float(met.r3[b])
     ki = int(met.k3[b])
     k = robot.coordinate_names[ki]
-    if r <= TOL_EXACT:
+    if r <= tol:
         msg = f"m_aa is constant: max |dm_aa/dq|/|m_aa| = {r:.3g} on {N} samples"
     else:
         msg = (
             f"m_aa varies with {k!r}: |dm_aa/dq_{k}|/|m_aa| = {r:.3g} "
             f"{_unit(robot, ki, L)} at the worst sample"
         )
-    return _result("A3", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
+    return _result("A3", r <= tol, r, tol, Q[b], msg)
 
 
 def _a4(
@@ -849,6 +888,7 @@ def _a4(
     N: int,
     ell: np.ndarray,
     e0: float,
+    tol: float = TOL_EXACT,
 ) -> AssumptionResult:
     b = int(np.argmax(met.r4))
     r_cross = float(met.r4[b])
@@ -863,7 +903,7 @@ def _a4(
         sl = met.slope[:, sliders]
         bb, jj = np.unravel_index(int(np.argmax(sl)), sl.shape)
         r_b = float(sl[bb, jj])
-        if r_b > TOL_EXACT:
+        if r_b > tol:
             i = sliders[int(jj)]
             worst_b = Q[bb].copy()
             worst_b[s:] = 0.0
@@ -881,14 +921,14 @@ def _a4(
                 f"V_u is unbounded below: negative spring k = {float(k[i]):.3g} on the "
                 f"unactuated {names[i]!r}, which has no limits"
             )
-    holds = r_cross <= TOL_EXACT and r_b <= TOL_EXACT
+    holds = r_cross <= tol and r_b <= tol
     parts = []
-    if r_cross > TOL_EXACT:
+    if r_cross > tol:
         parts.append(
             f"V does not split as V_a + V_u: |d2V/dq_u dq_a|/(|H| + E0) = "
             f"{r_cross:.3g} at the worst sample"
         )
-    if r_b > TOL_EXACT:
+    if r_b > tol:
         parts.append(why_b)
     if holds:
         checked = ", ".join(repr(names[i]) for i in sliders) or "none"
@@ -899,17 +939,19 @@ def _a4(
     else:
         msg = "; ".join(parts)
     if r_b > r_cross:
-        return _result("A4", holds, r_b, TOL_EXACT, worst_b, msg, structural=structural_b)
-    return _result("A4", holds, max(r_cross, r_b), TOL_EXACT, Q[b], msg)
+        return _result("A4", holds, r_b, tol, worst_b, msg, structural=structural_b)
+    return _result("A4", holds, max(r_cross, r_b), tol, Q[b], msg)
 
 
-def _a6(met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int) -> AssumptionResult:
+def _a6(
+    met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int, tol: float = TOL_EXACT
+) -> AssumptionResult:
     if s == 1:
         return _result(
             "A6",
             True,
             0.0,
-            TOL_EXACT,
+            tol,
             None,
             "structural: s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is "
             "1 x 1, hence symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
@@ -918,7 +960,7 @@ def _a6(met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int) ->
     b = int(np.argmax(met.r6))
     r = float(met.r6[b])
     row = names[s + int(met.i6[b])]
-    if r <= TOL_EXACT:
+    if r <= tol:
         msg = (
             f"Jacobians of the rows of m_aa^-1 m_au w.r.t. q_u are symmetric: max "
             f"asymmetry {r:.3g} on {N} samples"
@@ -928,19 +970,21 @@ def _a6(met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int) ->
             f"row {row!r} of m_aa^-1 m_au is not a gradient field: |J - J^T|/(|J| + "
             f"|row|) = {r:.3g} at the worst sample"
         )
-    return _result("A6", r <= TOL_EXACT, r, TOL_EXACT, Q[b], msg)
+    return _result("A6", r <= tol, r, tol, Q[b], msg)
 
 
-def _a8(met: _Metrics, Q: np.ndarray, s: int, N: int) -> AssumptionResult:
+def _a8(
+    met: _Metrics, Q: np.ndarray, s: int, N: int, tol: float = TOL_EXACT
+) -> AssumptionResult:
     b = int(np.argmax(met.r8))
     r = float(met.r8[b])
     worst = Q[b].copy()
     worst[:s] = 0.0
-    if r <= TOL_EXACT:
+    if r <= tol:
         msg = f"V_a is affine: max |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} on {N} samples"
     else:
         msg = f"V_a is not affine: |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} at the worst sample"
-    return _result("A8", r <= TOL_EXACT, r, TOL_EXACT, worst, msg)
+    return _result("A8", r <= tol, r, tol, worst, msg)
 
 
 def _scaled_mau(robot: Robot, q: np.ndarray, ell: np.ndarray) -> np.ndarray:

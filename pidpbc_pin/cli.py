@@ -2,9 +2,10 @@
 
 ::
 
-    pidpbc check URDF --actuated J [J ...] [--samples N] [--seed S] [--json]
+    pidpbc check URDF --actuated J [J ...] [--samples N] [--seed S] [--tol RTOL] [--json]
     pidpbc simulate URDF --actuated J [J ...] --gains ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1 \\
-        --q-star Q [Q ...] --q0 Q [Q ...] --t-final T --out DIR
+        --q-star Q [Q ...] (or: --q-star nearest) --q0 Q [Q ...] --t-final T --out DIR \\
+        [--tol RTOL] [--equilibrium-tol RTOL]
     pidpbc demo [--out DIR]
 
 ``URDF`` is a path to a ``.urdf`` file or the name of a bundled model
@@ -136,6 +137,30 @@ def _vector(values: Sequence[float] | None, n: int, what: str, default: Any = No
     return arr
 
 
+def _q_star(values: Sequence[str], n: int) -> Any:
+    """``--q-star``: n numbers, or the word ``nearest``."""
+    if len(values) == 1 and values[0].strip().lower() == "nearest":
+        return "nearest"
+    try:
+        numbers = [float(v) for v in values]
+    except ValueError as exc:
+        raise _Usage(
+            f"--q-star expects {n} numbers or the word 'nearest', got {' '.join(values)!r}"
+        ) from exc
+    return _vector(numbers, n, "--q-star")
+
+
+def _tolerance(text: str) -> float:
+    """argparse type of --tol / --equilibrium-tol: a number in (0, 1)."""
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from exc
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}")
+    return value
+
+
 def _write_outputs(traj: Any, out: Path, stem: str, progress: bool) -> list[Path]:
     """Plots (PNG), the HTML animation and the trajectory (NPZ and CSV)."""
     from .viz import meshcat as viz_meshcat
@@ -178,7 +203,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
     from .assumptions import check_assumptions
 
     robot = _load_robot(args.urdf, args.actuated)
-    report = check_assumptions(robot, samples=args.samples, seed=args.seed)
+    report = check_assumptions(robot, samples=args.samples, seed=args.seed, tolerance=args.tol)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:
@@ -193,15 +218,20 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     robot = _load_robot(args.urdf, args.actuated)
     gains = _parse_gains(args.gains)
     out = _output_dir(args.out)
-    q_star = _vector(args.q_star, robot.n, "--q-star")
-    q0 = _vector(args.q0, robot.n, "--q0", default=q_star)
+    q_star = _q_star(args.q_star, robot.n)
+    q0_given = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
     v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
     derivative = "filtered" if args.filtered else "exact"
     kw: dict[str, Any] = {}
     if args.filtered:
         kw["derivative_filter"] = tuple(args.filtered)
+    if args.equilibrium_tol is not None:
+        kw["equilibrium_tol"] = args.equilibrium_tol
     ctrl = PIDPBC(robot, gains, q_star, cancel_potential=not args.no_cancel,
-                  derivative=derivative, **kw)
+                  derivative=derivative, assumption_tol=args.tol, **kw)
+    if isinstance(q_star, str):
+        print(f"{robot.name}: {ctrl.equilibrium_note}")
+    q0 = ctrl.q_star.copy() if q0_given is None else q0_given
     setpoints = []
     for spec in args.setpoint or []:
         t_s, *rest = spec
@@ -287,14 +317,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
     c.add_argument("--seed", type=int, default=0, help="seed of the samples (0)")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.add_argument("--tol", type=_tolerance, metavar="RTOL",
+                   help="relative tolerance of the identities A2-A4, A6, A8 (default 1e-8; "
+                   "CAD exports with centres of mass microns off their axes need about 1e-3)")
     c.set_defaults(func=_cmd_check)
 
     s = sub.add_parser("simulate", help="simulate the PID-PBC and write plots, HTML, data")
     s.add_argument("urdf", help="URDF file, or the name of a bundled model")
     s.add_argument("--actuated", nargs="+", metavar="J")
     s.add_argument("--gains", required=True, help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=..")
-    s.add_argument("--q-star", nargs="+", type=float, required=True, metavar="Q",
-                   help="equilibrium (q_u*, q_a*) [rad, m]")
+    s.add_argument("--q-star", nargs="+", required=True, metavar="Q",
+                   help="equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
+                   "equilibrium nearest to q = 0")
+    s.add_argument("--tol", type=_tolerance, metavar="RTOL",
+                   help="relative tolerance of the class check (default 1e-8)")
+    s.add_argument("--equilibrium-tol", type=_tolerance, metavar="RTOL",
+                   help="relative tolerance on grad V_u(q_u*) = 0 (default 1e-8)")
     s.add_argument("--q0", nargs="+", type=float, metavar="Q", help="initial q (default q*)")
     s.add_argument("--v0", nargs="+", type=float, metavar="V", help="initial qdot (default 0)")
     s.add_argument("--t-final", type=float, default=10.0, help="duration [s] (10)")

@@ -45,7 +45,13 @@ import numpy as np
 import pinocchio as pin
 
 from . import _kernels
-from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError
+from .errors import (
+    ConfigurationError,
+    EquilibriumError,
+    GainError,
+    NotInClassError,
+    full_precision,
+)
 from .robot import Robot
 
 __all__ = ["EQUILIBRIUM_TOLERANCE", "GainReport", "Gains", "PIDPBC", "SINGULAR_GAIN_TOLERANCE"]
@@ -151,7 +157,11 @@ class PIDPBC:
             ``check_class=False``).
         gains: the :class:`Gains`.
         q_star: desired equilibrium (n,), paper order (q_u*, q_a*); q_u* must satisfy
-            grad V_u(q_u*) = 0 (eq. nabvu1), q_a* is arbitrary.
+            grad V_u(q_u*) = 0 (eq. nabvu1), q_a* is arbitrary. ``"nearest"``: the
+            assignable equilibrium found by a root find of grad V_u(q_u) = 0 started from
+            ``q_star_guess`` (default q = 0), with q_a* taken from the guess; the result is
+            :attr:`q_star` and :attr:`equilibrium_note` reports it (CAD files put q_u = 0 a
+            few microradians off the equilibrium).
         cancel_potential: True: the preliminary feedback u = tau - grad V_a (eq. utau) of
             Prop. 3; False: no cancellation (Prop. 4), which requires A8.
         derivative: "exact" (eq. bark, the derivative evaluated exactly) or "filtered"
@@ -161,12 +171,22 @@ class PIDPBC:
             at low frequency.
         check_class: run :func:`~pidpbc_pin.check_assumptions` first and raise
             :class:`~pidpbc_pin.NotInClassError` if the robot is outside the class.
-        equilibrium_tol: relative tolerance for eq. nabvu1.
+        equilibrium_tol: relative tolerance for eq. nabvu1: q* is accepted when
+            :math:`|\\nabla V_u(q_u^\\star)| \\le` ``equilibrium_tol`` times the largest
+            :math:`|\\nabla V(q)|` over 16 seeded samples of the default domain (the
+            gravity-torque scale [N m or N]). Default :data:`EQUILIBRIUM_TOLERANCE` = 1e-8;
+            a centre of mass a distance d off the axis of a pendulum of length l gives a
+            residual of about d / l (1.6e-4 for 48 um on 0.3 m). A number in (0, 1).
+        assumption_tol: relative tolerance of the class check
+            (``check_assumptions(..., tolerance=assumption_tol)``), default ``None``:
+            :data:`~pidpbc_pin.assumptions.TOL_EXACT`.
+        q_star_guess: start of the root find when ``q_star="nearest"`` (n,).
 
     Raises:
         NotInClassError: robot outside the class, or A8 fails when cancel_potential=False.
         EquilibriumError: q_u* is not assignable; the message gives the residual and the
-            nearest assignable q_u* found.
+            nearest assignable q_u* (and q*) found, printed with full precision so that
+            passing it back is accepted; or ``"nearest"`` found no root.
         GainError: invalid gains, or K(q_u*) singular (A5 fails at the equilibrium).
     """
 
@@ -181,6 +201,8 @@ class PIDPBC:
         derivative_filter: tuple[float, float] = (100.0, 100.0),
         check_class: bool = True,
         equilibrium_tol: float = EQUILIBRIUM_TOLERANCE,
+        assumption_tol: float | None = None,
+        q_star_guess: Any = None,
         _report: Any = None,
     ) -> None:
         if not isinstance(robot, Robot):
@@ -206,13 +228,25 @@ class PIDPBC:
         if not (a > 0 and b > 0 and np.isfinite(a) and np.isfinite(b)):
             raise GainError(f"derivative_filter (a, b) must be positive, got {derivative_filter!r}")
         self.filter_a, self.filter_b = a, b
-        self.equilibrium_tol = float(equilibrium_tol)
+        from .assumptions import check_tolerance
+
+        self.equilibrium_tol = check_tolerance(
+            equilibrium_tol, "equilibrium_tol", EQUILIBRIUM_TOLERANCE
+        )
+        self.assumption_tol = (
+            None
+            if assumption_tol is None
+            else check_tolerance(assumption_tol, "assumption_tol", EQUILIBRIUM_TOLERANCE)
+        )
+        self._grad_scale: float | None = None
 
         self.report = _report
         if check_class and self.report is None:
             from .assumptions import check_assumptions
 
-            self.report = check_assumptions(robot, samples=64, seed=0)
+            self.report = check_assumptions(
+                robot, samples=64, seed=0, tolerance=self.assumption_tol
+            )
         if check_class:
             self.report.raise_if_not_in_class()
             if not self.cancel_potential:
@@ -227,8 +261,7 @@ class PIDPBC:
                         "V_a(q_a); use cancel_potential=True",
                     )
 
-        q_star = robot._check_vector(q_star, "q_star")
-        self._check_equilibrium(q_star)
+        q_star, self.equilibrium_note = self._resolve_q_star(q_star, q_star_guess)
         self.q_star = q_star.copy()
         self.q_star.setflags(write=False)
         self._VN_star = robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
@@ -266,6 +299,40 @@ class PIDPBC:
         """Integrator value at the equilibrium: 0, or -k_e K_I^-1 s_a without cancellation."""
         return self._z1_eq
 
+    def _resolve_q_star(self, q_star: Any, guess: Any) -> tuple[np.ndarray, str]:
+        """(q*, note): the given q* checked by eq. nabvu1, or the root found for "nearest"."""
+        robot = self.robot
+        s = robot.s
+        if isinstance(q_star, str):
+            if q_star != "nearest":
+                raise ConfigurationError(
+                    f"q_star must be {robot.n} numbers (order {list(robot.coordinate_names)}) "
+                    f"or 'nearest', got {q_star!r:.60}"
+                )
+            start = (
+                np.zeros(robot.n) if guess is None else robot._check_vector(guess, "q_star_guess")
+            )
+            found = self._nearest_equilibrium(start)
+            if found is None:
+                raise EquilibriumError(
+                    "q_star='nearest': the root find of grad V_u(q_u) = 0 from q_u = "
+                    f"{full_precision(start[:s])} did not converge to an assignable "
+                    "equilibrium; give another q_star_guess"
+                )
+            q = np.concatenate([found, start[s:]])
+            residual = float(np.linalg.norm(robot.potential_gradient(q)[:s]))
+            note = (
+                f"q* = nearest assignable equilibrium from the guess {full_precision(start)}: "
+                f"q* = {full_precision(q)} (|grad V_u(q_u*)| = {residual:.3g}, tolerance "
+                f"{self.equilibrium_tol * self._gradient_scale():.3g})"
+            )
+            return q, note
+        if guess is not None:
+            raise ConfigurationError("q_star_guess is only used with q_star='nearest'")
+        q = robot._check_vector(q_star, "q_star")
+        self._check_equilibrium(q)
+        return q, "q* given"
+
     def _check_equilibrium(self, q_star: np.ndarray) -> None:
         robot = self.robot
         s = robot.s
@@ -276,21 +343,29 @@ class PIDPBC:
             return
         nearest = self._nearest_equilibrium(q_star)
         raise EquilibriumError(
-            f"q_u* = {np.array2string(q_star[:s], precision=6)} is not an assignable "
+            f"q_u* = {full_precision(q_star[:s])} is not an assignable "
             "equilibrium (Prop. 2 needs grad V_u(q_u*) = 0)",
             residual=residual,
             tolerance=self.equilibrium_tol * scale,
             nearest=nearest,
+            q_a=q_star[s:],
         )
 
     def _gradient_scale(self) -> float:
-        robot = self.robot
-        lo, hi = robot.default_domain()
-        rng = np.random.default_rng(0)
-        vals = [np.linalg.norm(robot.potential_gradient(rng.uniform(lo, hi))) for _ in range(16)]
-        return max(max(vals), 1e-12)
+        """Largest |grad V(q)| over 16 seeded samples of the default domain [N m or N]."""
+        if self._grad_scale is None:
+            robot = self.robot
+            lo, hi = robot.default_domain()
+            rng = np.random.default_rng(0)
+            vals = [
+                np.linalg.norm(robot.potential_gradient(rng.uniform(lo, hi))) for _ in range(16)
+            ]
+            self._grad_scale = max(max(vals), 1e-12)
+        return self._grad_scale
 
     def _nearest_equilibrium(self, q_star: np.ndarray) -> np.ndarray | None:
+        """Root of grad V_u(q_u, q_a*) = 0 from q_u*, by ``scipy.optimize.root`` (hybr)
+        with the analytical Hessian; ``None`` unless it meets the tolerance."""
         from scipy.optimize import root
 
         robot = self.robot
@@ -304,14 +379,14 @@ class PIDPBC:
             return robot.potential_hessian(np.concatenate([qu, qa]))[:s, :s]
 
         try:
-            sol = root(fun, q_star[:s], jac=jac, method="hybr")
+            sol = root(fun, q_star[:s], jac=jac, method="hybr", options={"xtol": 1e-15})
         except Exception:  # pragma: no cover - scipy failure modes
             return None
-        if (
-            sol.success
-            and np.linalg.norm(fun(sol.x)) <= self.equilibrium_tol * self._gradient_scale()
-        ):
-            return np.asarray(sol.x)
+        if not np.all(np.isfinite(sol.x)):
+            return None
+        x = np.asarray(sol.x, dtype=float)
+        if np.linalg.norm(fun(x)) <= self.equilibrium_tol * self._gradient_scale():
+            return x
         return None
 
     # ------------------------------------------------------------------ dynamic terms
@@ -530,6 +605,7 @@ class PIDPBC:
             derivative_filter=(self.filter_a, self.filter_b),
             check_class=self.report is not None,
             equilibrium_tol=self.equilibrium_tol,
+            assumption_tol=self.assumption_tol,
             _report=self.report,
         )
 

@@ -1,4 +1,4 @@
-"""Exceptions raised by pidpbc_pin.
+"""Exceptions (and warnings) raised by pidpbc_pin.
 
 Every error the library raises on bad input derives from :class:`PidPbcError`, and also
 from the built-in type that fits (``ValueError``, ``FileNotFoundError``...), so callers can
@@ -16,6 +16,7 @@ __all__ = [
     "ConfigurationError",
     "EquilibriumError",
     "GainError",
+    "MeshNotFoundWarning",
     "NotInClassError",
     "PidPbcError",
     "SimulationError",
@@ -118,13 +119,23 @@ class GainError(PidPbcError, ValueError):
     """Controller gains are invalid or make the control law singular."""
 
 
+def full_precision(x: Iterable[float]) -> str:
+    """``[a, b, ...]`` with each number's ``repr``: ``float(text) == x`` for every entry, so a
+    printed vector can be passed back exactly."""
+    return "[" + ", ".join(repr(float(v)) for v in np.asarray(x, dtype=float).reshape(-1)) + "]"
+
+
 class EquilibriumError(PidPbcError, ValueError):
     """The requested equilibrium is not assignable (Prop. 2: grad V_u(q_u*) must vanish).
 
+    The nearest assignable equilibrium is printed with full precision (each number's
+    ``repr``), so that copying it from the message back into the call is accepted.
+
     Attributes:
-        residual: |grad V_u(q_u*)|.
-        tolerance: tolerance it was compared with.
-        nearest: nearest assignable q_u* found, or ``None``.
+        residual: |grad V_u(q_u*)| [N or N m].
+        tolerance: tolerance it was compared with [N or N m].
+        nearest: nearest assignable q_u* found (s,), or ``None``.
+        nearest_q_star: the full assignable q* = (nearest, q_a*) (n,), or ``None``.
     """
 
     def __init__(
@@ -133,22 +144,30 @@ class EquilibriumError(PidPbcError, ValueError):
         residual: float | None = None,
         tolerance: float | None = None,
         nearest: Iterable[float] | None = None,
+        q_a: Iterable[float] | None = None,
     ) -> None:
         self.reason = reason
         self.residual = residual
         self.tolerance = tolerance
         self.nearest = None if nearest is None else np.asarray(nearest, dtype=float)
+        self.nearest_q_star = None
         msg = reason
         if residual is not None:
             msg += f": |grad V_u(q_u*)| = {residual:.3g}"
             if tolerance is not None:
                 msg += f" > tolerance {tolerance:.3g}"
         if self.nearest is not None:
-            msg += "; nearest assignable q_u* = " + np.array2string(
-                self.nearest, precision=6, separator=", "
-            )
+            msg += "; nearest assignable q_u* = " + full_precision(self.nearest)
+            if q_a is not None:
+                self.nearest_q_star = np.concatenate([self.nearest, np.asarray(q_a, float)])
+                msg += f", i.e. q* = {full_precision(self.nearest_q_star)}"
         super().__init__(msg)
 
 
 class SimulationError(PidPbcError, RuntimeError):
     """A closed-loop simulation cannot be started or run."""
+
+
+class MeshNotFoundWarning(UserWarning):
+    """A visual mesh file could not be found or loaded; a primitive shape is drawn instead
+    (a box with the link's principal moments of inertia, or a sphere)."""

@@ -36,10 +36,10 @@ import numpy as np
 import pinocchio as pin
 
 from . import _urdf
-from ._urdf import INERTIA_RTOL, MeshNotFoundWarning
-from .errors import ActuationError, ConfigurationError, URDFError
+from ._urdf import INERTIA_RTOL
+from .errors import ActuationError, ConfigurationError, MeshNotFoundWarning, URDFError
 
-__all__ = ["DEFAULT_PRISMATIC_SPAN", "INERTIA_RTOL", "MeshNotFoundWarning", "Robot", "Spring"]
+__all__ = ["DEFAULT_PRISMATIC_SPAN", "INERTIA_RTOL", "Robot", "Spring"]
 
 #: Half-width [m] of the default sampling box of a prismatic joint without finite limits.
 DEFAULT_PRISMATIC_SPAN = 1.0
