@@ -330,7 +330,7 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
                 f"link {name!r} has mass {mass}: a mass must be finite and >= 0", source,
                 link=name,
             )
-    I = np.zeros((3, 3))
+    tensor = np.zeros((3, 3))
     inertia = inertial.find("inertia")
     if inertia is not None:
         keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
@@ -345,14 +345,14 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
             if not math.isfinite(vals[k]):
                 raise URDFError(f"link {name!r} has a non-finite inertia {k}={raw!r}", source,
                                 link=name)
-        I = np.array(
+        tensor = np.array(
             [
                 [vals["ixx"], vals["ixy"], vals["ixz"]],
                 [vals["ixy"], vals["iyy"], vals["iyz"]],
                 [vals["ixz"], vals["iyz"], vals["izz"]],
             ]
         )
-    return Inertial(mass, xyz, rpy_matrix(rpy), I)
+    return Inertial(mass, xyz, rpy_matrix(rpy), tensor)
 
 
 def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertial | None:
@@ -365,8 +365,8 @@ def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertia
     inl = read_inertial(link, source)
     if inl is None:
         return None
-    I = inl.inertia
-    diag = np.diag(I)
+    tensor = inl.inertia
+    diag = np.diag(tensor)
     if np.min(diag) < 0.0:
         raise URDFError(
             f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
@@ -374,7 +374,7 @@ def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertia
             source,
             link=name,
         )
-    if not np.any(I):
+    if not np.any(tensor):
         return inl
     if inl.mass == 0.0:
         if sensor_frame:
@@ -386,11 +386,11 @@ def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertia
             source,
             link=name,
         )
-    w = np.linalg.eigvalsh(I)
+    w = np.linalg.eigvalsh(tensor)
     top = max(abs(float(w[-1])), 1e-300)
     if w[0] < -INERTIA_RTOL * top:
         raise URDFError(
-            f"link {name!r} has an inertia tensor that is not positive definite: principal "
+            f"link {name!r} has an inertia tensor that is not positive semi-definite: principal "
             f"moments {w[0]:.6g}, {w[1]:.6g}, {w[2]:.6g} kg m^2 (tolerance "
             f"{INERTIA_RTOL:g} of the largest)",
             source,

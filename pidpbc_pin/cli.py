@@ -91,7 +91,10 @@ def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
             f"URDF file not found: {urdf!r} ({what}); it is not the name of a bundled model "
             "either: " + ", ".join(bundled)
         )
-    return Robot.from_urdf(urdf, actuated)
+    robot = Robot.from_urdf(urdf, actuated)
+    for note in robot.load_notes:  # what loading changed (namespace, world link...)
+        print(f"pidpbc: note: {note}", file=sys.stderr)
+    return robot
 
 
 def _output_dir(path: str) -> Path:
