@@ -13,9 +13,11 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    world frame. Each change is recorded in a note (``Robot.load_notes``).
 3. **Validation**: unexpanded xacro, every inertial (finite numbers, positive mass for a
    body that carries inertia, a positive semi-definite tensor whose principal moments
-   satisfy the triangle inequality), every joint (finite origin, finite nonzero axis,
-   numeric limits with lower <= upper), each a :class:`URDFError` naming the link or joint
-   and the value.
+   satisfy the triangle inequality, up to :data:`INERTIA_RTOL`), every joint (finite
+   origin, finite nonzero axis, numeric limits with lower <= upper, effort and velocity
+   >= 0), each a :class:`URDFError` naming the link or joint and the value. Links fixed to
+   their parent (sensor frames, covers) are merged into it by Pinocchio: a massless one is
+   accepted as it is, a non-physical tensor there is a note, not an error.
 4. **Pinocchio** (:func:`build_model`): urdfdom prints its reasons on the C ``stderr``
    only; file descriptor 2 is redirected to a temporary file around the parse so they go
    into the exception (or into the notes when the model loads anyway).
@@ -355,11 +357,17 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
     return Inertial(mass, xyz, rpy_matrix(rpy), tensor)
 
 
-def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertial | None:
+def check_inertial(
+    link: ET.Element, source: str, fixed: bool, notes: list[str] | None = None
+) -> Inertial | None:
     """Physical validation of a link's inertial (module docstring, step 3).
 
-    ``sensor_frame``: the link hangs on a fixed joint (or is the root); a massless one is
-    accepted whatever its (tiny, often rounded) tensor, since it carries no dynamics.
+    ``fixed``: the link hangs on a fixed joint (or is the root), so Pinocchio merges it into
+    the body it is fixed to. A massless one (a sensor frame) is accepted whatever its tensor;
+    a tensor that is not physical there (real descriptions carry such rounding on tiny
+    links) is reported in ``notes`` instead of refused, and the merged bodies are checked
+    through M(q) (``Robot._check_mass_matrix``). On a link moved by its own joint every
+    violation is a :class:`URDFError`.
     """
     name = link.get("name", "?")
     inl = read_inertial(link, source)
@@ -367,18 +375,16 @@ def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertia
         return None
     tensor = inl.inertia
     diag = np.diag(tensor)
-    if np.min(diag) < 0.0:
+    if np.min(diag) < 0.0 and not fixed:
         raise URDFError(
             f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
             f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical",
             source,
             link=name,
         )
-    if not np.any(tensor):
+    if not np.any(tensor) or (inl.mass == 0.0 and fixed):
         return inl
     if inl.mass == 0.0:
-        if sensor_frame:
-            return inl
         raise URDFError(
             f"link {name!r} has mass 0 but a nonzero inertia tensor (ixx, iyy, izz = "
             f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): a body that carries inertia needs "
@@ -386,25 +392,33 @@ def check_inertial(link: ET.Element, source: str, sensor_frame: bool) -> Inertia
             source,
             link=name,
         )
+    problem = _tensor_problem(name, tensor)
+    if problem is None:
+        return inl
+    if not fixed:
+        raise URDFError(problem, source, link=name)
+    if notes is not None:
+        notes.append(f"{problem}; accepted because the link is fixed to its parent body")
+    return inl
+
+
+def _tensor_problem(name: str, tensor: np.ndarray) -> str | None:
+    """Why an inertia tensor is not that of a rigid body (PSD, triangle inequality), or None."""
     w = np.linalg.eigvalsh(tensor)
     top = max(abs(float(w[-1])), 1e-300)
     if w[0] < -INERTIA_RTOL * top:
-        raise URDFError(
+        return (
             f"link {name!r} has an inertia tensor that is not positive semi-definite: principal "
             f"moments {w[0]:.6g}, {w[1]:.6g}, {w[2]:.6g} kg m^2 (tolerance "
-            f"{INERTIA_RTOL:g} of the largest)",
-            source,
-            link=name,
+            f"{INERTIA_RTOL:g} of the largest)"
         )
     if w[0] + w[1] < w[2] * (1.0 - INERTIA_RTOL):
-        raise URDFError(
+        return (
             f"link {name!r} has principal moments {w[0]:.6g}, {w[1]:.6g}, {w[2]:.6g} kg m^2 "
             f"that violate the triangle inequality I1 + I2 >= I3 ({w[0] + w[1]:.6g} < "
-            f"{w[2]:.6g}, relative tolerance {INERTIA_RTOL:g}): no rigid body has them",
-            source,
-            link=name,
+            f"{w[2]:.6g}, relative tolerance {INERTIA_RTOL:g}): no rigid body has them"
         )
-    return inl
+    return None
 
 
 def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float | None:
@@ -511,7 +525,7 @@ def parse_urdf(text: str, source: str) -> UrdfInfo:
         types[jname], parents[jname], children[jname] = jtype, plink, clink
     moved = {c for j, c in children.items() if types[j] != "fixed"}
     for lname, link in links.items():
-        check_inertial(link, source, sensor_frame=lname not in moved)
+        check_inertial(link, source, fixed=lname not in moved, notes=notes)
     trans: list[str] = []
     for tr in root.findall("transmission"):
         for j in tr.findall("joint"):

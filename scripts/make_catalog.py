@@ -136,6 +136,8 @@ _CAUSES = (
     ("mimic joint", "mimic joint"),
     ("only as SDF", "SDF only"),
     ("inertia matrix is singular", "singular inertia"),
+    ("triangle inequality", "non-physical inertia"),
+    ("not positive semi-definite", "non-physical inertia"),
 )
 
 

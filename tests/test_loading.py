@@ -304,6 +304,18 @@ def test_massless_sensor_frames_on_fixed_joints_stay_accepted():
     assert robot.n == 2
 
 
+def test_a_non_physical_tensor_on_a_fixed_link_is_a_note():
+    # as on TIAGo's antenna links (example-robot-data): 1 mg with an indefinite tensor
+    robot = pp.Robot.from_urdf(_text("missing_mesh.urdf").replace(
+        '<mass value="0"/><inertia ixx="1e-9" ixy="0" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/>',
+        '<mass value="1e-6"/><inertia ixx="2e-8" ixy="6e-8" ixz="0" iyy="3e-8" iyz="0" '
+        'izz="4e-8"/>',
+    ))
+    (note,) = robot.load_notes
+    assert note.startswith("link 'sensor_link' has an inertia tensor that is not positive "
+                           "semi-definite") and "fixed to its parent body" in note
+
+
 # ---------------------------------------------------------------------------- arguments
 @pytest.mark.parametrize(
     "kwargs, error, message",
