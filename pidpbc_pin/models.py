@@ -2,7 +2,7 @@
 
 Each benchmark of Romero, Donaire, Ortega (2018) and its companions is described by a
 dataclass of physical parameters (SI units) and a function that builds its URDF with
-``yourdfpy`` and returns the XML text. The files shipped in ``urdf/`` (installed as the
+``yourdfpy`` and returns the XML text. The files shipped in ``pidpbc_pin/urdf/`` (the
 package data ``pidpbc_pin.urdf``) are exactly the output of these functions for the default
 parameters; ``python -m pidpbc_pin.models`` regenerates them.
 
@@ -880,7 +880,7 @@ class ModelSpec:
     """A bundled model: its parameters, URDF builder and what URDF cannot carry.
 
     Attributes:
-        name: model name (file ``urdf/<name>.urdf``).
+        name: model name (file ``pidpbc_pin/urdf/<name>.urdf``).
         params_type: dataclass of its parameters, defaults included.
         build: params -> (yourdfpy.Robot, names of the actuated joints).
         options: params -> keyword arguments for :meth:`Robot.from_urdf` (gravity, springs).
