@@ -234,7 +234,7 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     """(root, text for Pinocchio, notes): declaration dropped, default namespace removed,
     an undeclared ``world`` parent link added."""
     notes: list[str] = []
-    body = _DECLARATION.sub("", text, count=1)
+    body = _DECLARATION.sub("", text.lstrip("\ufeff"), count=1)  # a BOM read as text, too
     root = _parse_xml(body, source)
     _check_xacro(root, source)
     changed = False

@@ -241,25 +241,8 @@ class PIDPBC:
         self._grad_scale: float | None = None
 
         self.report = _report
-        if check_class and self.report is None:
-            from .assumptions import check_assumptions
-
-            self.report = check_assumptions(
-                robot, samples=64, seed=0, tolerance=self.assumption_tol
-            )
         if check_class:
-            self.report.raise_if_not_in_class()
-            if not self.cancel_potential:
-                a8 = self.report["A8"]
-                if not a8.holds:
-                    raise NotInClassError(
-                        "A8",
-                        a8.residual,
-                        a8.tolerance,
-                        a8.worst_q,
-                        "the variant without cancellation of V_a (Prop. 4) needs an affine "
-                        "V_a(q_a); use cancel_potential=True",
-                    )
+            self._check_class()
 
         q_star, self.equilibrium_note = self._resolve_q_star(q_star, q_star_guess)
         self.q_star = q_star.copy()
@@ -298,6 +281,26 @@ class PIDPBC:
     def z1_equilibrium(self) -> np.ndarray:
         """Integrator value at the equilibrium: 0, or -k_e K_I^-1 s_a without cancellation."""
         return self._z1_eq
+
+    def _check_class(self) -> None:
+        """A1-A4 and A6 (and A8 without cancellation) on 64 seeded samples, or raise."""
+        if self.report is None:
+            from .assumptions import check_assumptions
+
+            self.report = check_assumptions(
+                self.robot, samples=64, seed=0, tolerance=self.assumption_tol
+            )
+        self.report.raise_if_not_in_class()
+        a8 = self.report["A8"]
+        if not self.cancel_potential and not a8.holds:
+            raise NotInClassError(
+                "A8",
+                a8.residual,
+                a8.tolerance,
+                a8.worst_q,
+                "the variant without cancellation of V_a (Prop. 4) needs an affine "
+                "V_a(q_a); use cancel_potential=True",
+            )
 
     def _resolve_q_star(self, q_star: Any, guess: Any) -> tuple[np.ndarray, str]:
         """(q*, note): the given q* checked by eq. nabvu1, or the root found for "nearest"."""

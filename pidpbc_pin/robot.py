@@ -2,8 +2,9 @@
 
 A :class:`Robot` wraps a ``pinocchio.Model`` built from a URDF and exposes the quantities of
 Romero, Donaire, Ortega (2018) in the paper's coordinate order ``q = (q_u, q_a)``: the
-unactuated coordinates first, then the actuated ones, each group in the URDF tree's joint
-order. Every coordinate is one joint angle [rad] or displacement [m]: continuous joints,
+unactuated coordinates first, in the URDF tree's joint order, then the actuated ones in the
+order the user listed them (``actuated=[...]``; tree order when they are read from the
+URDF's ``<transmission>`` elements). Every coordinate is one joint angle [rad] or displacement [m]: continuous joints,
 which Pinocchio represents by ``(cos, sin)``, are handled in minimal coordinates and mapped
 to Pinocchio configurations with ``pin.integrate`` from ``pin.neutral``.
 
@@ -127,8 +128,11 @@ class Robot:
     """An underactuated robot in the coordinates of Romero et al. 2018.
 
     Build one with :meth:`from_urdf`, :meth:`from_example_robot_data` or
-    :func:`pidpbc_pin.load_model`. All arrays are ``float64`` and in the order
-    ``q = (q_u, q_a)`` given by :attr:`coordinate_names`.
+    :func:`pidpbc_pin.load_model`, or from Pinocchio objects with :meth:`from_model` and
+    :meth:`from_robot_wrapper`. All arrays are ``float64`` and in the order
+    ``q = (q_u, q_a)`` given by :attr:`coordinate_names`: q_u in the tree's joint order, q_a
+    in the order of the ``actuated`` list (swapping two names swaps the two entries of q_a
+    and the rows and columns of M, grad V and the controller's torque with them).
 
     The object holds one ``pinocchio.Data`` that its methods reuse: it is not thread-safe.
 
@@ -138,7 +142,10 @@ class Robot:
         s: number of unactuated coordinates.
         m: number of actuated coordinates.
         coordinate_names: joint name of each entry of q.
-        actuated_joints / unactuated_joints: joint names of q_a / q_u.
+        actuated_joints / unactuated_joints: joint names of q_a (in the order given) / q_u
+            (tree order).
+        load_notes: what loading changed or reported (a default XML namespace removed, an
+            undeclared ``world`` link added, Pinocchio's warnings...).
         gravity: gravity vector [m/s^2] in the world frame.
         springs: joint springs, name -> :class:`Spring`.
         name: robot name.
@@ -281,7 +288,7 @@ class Robot:
     @classmethod
     def from_urdf(
         cls,
-        urdf: str | os.PathLike[str],
+        urdf: str | bytes | os.PathLike[str],
         actuated: Sequence[str] | None = None,
         *,
         gravity: Iterable[float] | None = None,

@@ -110,8 +110,11 @@ def test_text_is_decoded_as_the_file_declares(plain, name, robot_name):
     robot = pp.Robot.from_urdf(DATA / name)
     assert robot.name == robot_name
     _same_dynamics(robot, plain)
-    # bytes given directly are decoded the same way
-    assert pp.Robot.from_urdf((DATA / name).read_bytes()).name == robot_name
+    # bytes given directly are decoded the same way; so is the text with its declaration
+    data = (DATA / name).read_bytes()
+    assert pp.Robot.from_urdf(data).name == robot_name
+    text = data.decode("utf-16" if name.startswith("utf16") else "latin-1")
+    assert pp.Robot.from_urdf(text).name == robot_name
 
 
 @pytest.mark.parametrize(
@@ -414,8 +417,14 @@ def test_q_a_follows_the_order_of_actuated():
         qdd = crane.forward_dynamics(q, v, z1)
         np.testing.assert_allclose(swapped.forward_dynamics(q[P], v[P], z1[::-1]), qdd[P],
                                    rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose(c2.torque(q[P], v[P], z1[::-1]), c1.torque(q, v, z1)[::-1],
+        tau = c1.torque(q, v, z1)
+        np.testing.assert_allclose(c2.torque(q[P], v[P], z1[::-1]), tau[::-1],
                                    rtol=1e-10, atol=1e-12)
+        # the NumPy kernel (the compiled one serves torque() when Numba is installed)
+        tau_np, _, _ = c2._torque_exact(q[P], v[P], z1[::-1], compiled=False)
+        np.testing.assert_allclose(tau_np, tau[::-1], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(c2.y_d(q[P], v[P]), c1.y_d(q, v)[::-1], rtol=1e-12,
+                                   atol=1e-12)
     r1 = pp.check_assumptions(crane, samples=16)
     r2 = pp.check_assumptions(swapped, samples=16)
     assert [r.holds for r in r1] == [r.holds for r in r2]
