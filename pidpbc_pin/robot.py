@@ -4,9 +4,10 @@ A :class:`Robot` wraps a ``pinocchio.Model`` built from a URDF and exposes the q
 Romero, Donaire, Ortega (2018) in the paper's coordinate order ``q = (q_u, q_a)``: the
 unactuated coordinates first, in the URDF tree's joint order, then the actuated ones in the
 order the user listed them (``actuated=[...]``; tree order when they are read from the
-URDF's ``<transmission>`` elements). Every coordinate is one joint angle [rad] or displacement [m]: continuous joints,
-which Pinocchio represents by ``(cos, sin)``, are handled in minimal coordinates and mapped
-to Pinocchio configurations with ``pin.integrate`` from ``pin.neutral``.
+URDF's ``<transmission>`` elements). Every coordinate is one joint angle [rad] or
+displacement [m]: continuous joints, which Pinocchio represents by ``(cos, sin)``, are
+handled in minimal coordinates and mapped to Pinocchio configurations with
+``pin.integrate`` from ``pin.neutral``.
 
 Dynamics (eq. lagr of the paper):
 
