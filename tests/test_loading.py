@@ -372,7 +372,7 @@ def test_non_robot_file_arguments():
 
 
 # ---------------------------------------------------------------------------- from Pinocchio
-def test_from_model_matches_from_urdf_and_leaves_the_model_alone(plain):
+def test_from_model_matches_from_urdf_and_leaves_the_model_alone(plain, tmp_path):
     model = pin.buildModelFromXML(plain.urdf_xml)
     robot = pp.Robot.from_model(model, ["cart"], gravity=(0.0, 0.0, -1.62))
     assert model.gravity.linear[2] == pytest.approx(-9.81)  # the caller's model is untouched
@@ -381,6 +381,11 @@ def test_from_model_matches_from_urdf_and_leaves_the_model_alone(plain):
     assert robot.urdf_xml is None
     gmodel = robot.visual_model  # one primitive per body, from the inertias
     assert gmodel.ngeoms == 2
+    from pidpbc_pin.viz import meshcat as viz_meshcat
+
+    traj = pp.simulate(pp.PIDPBC(robot, GAINS, [0.0, 0.0]), [0.02, 0.0], t_final=0.05)
+    viz_meshcat.save_html(traj, tmp_path / "from_model.html")
+    assert (tmp_path / "from_model.html").stat().st_size > 10_000
     with pytest.raises(ConfigurationError, match="model must be a pinocchio.Model, got str"):
         pp.Robot.from_model("robot.urdf", ["cart"])
     with pytest.raises(ActuationError, match="unknown actuated joint 'slider'"):
