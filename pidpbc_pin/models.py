@@ -2,7 +2,7 @@
 
 Each benchmark of Romero, Donaire, Ortega (2018) and its companions is described by a
 dataclass of physical parameters (SI units) and a function that builds its URDF with
-``yourdfpy`` and returns the XML text. The files shipped in ``pidpbc_pin/urdf/`` (the
+``yourdfpy`` and returns the XML text. The files shipped in ``urdf/`` (the
 package data ``pidpbc_pin.urdf``) are exactly the output of these functions for the default
 parameters; ``python -m pidpbc_pin.models`` regenerates them.
 
@@ -884,7 +884,7 @@ class ModelSpec:
     """A bundled model: its parameters, URDF builder and what URDF cannot carry.
 
     Attributes:
-        name: model name (file ``pidpbc_pin/urdf/<name>.urdf``).
+        name: model name (file ``urdf/<name>.urdf``, installed as ``pidpbc_pin.urdf``).
         params_type: dataclass of its parameters, defaults included.
         build: params -> (yourdfpy.Robot, names of the actuated joints).
         options: params -> keyword arguments for :meth:`Robot.from_urdf` (gravity, springs).
@@ -1046,16 +1046,29 @@ def two_mass_spring(**params: float) -> str:
     return _generate("two_mass_spring", params)
 
 
+def _urdf_files() -> Any:
+    """Where the bundled URDFs are: the package data ``pidpbc_pin.urdf`` of an install, or
+    the top-level ``urdf/`` of a source tree whose package was imported without installing it
+    (``python -m pytest`` in a checkout beside a non-editable install)."""
+    try:
+        return resources.files(URDF_PACKAGE)
+    except ModuleNotFoundError:
+        source_tree = Path(__file__).resolve().parents[1] / "urdf"
+        if source_tree.is_dir():
+            return source_tree
+        raise
+
+
 def urdf_path(name: str) -> Any:
     """The shipped URDF of a bundled model, as an ``importlib.resources`` Traversable."""
     _spec(name)
-    return resources.files(URDF_PACKAGE).joinpath(f"{name}.urdf")
+    return _urdf_files().joinpath(f"{name}.urdf")
 
 
 def load_model(name: str, **params: float) -> Robot:
     """Load a bundled benchmark as a :class:`~pidpbc_pin.robot.Robot`.
 
-    Without parameters the shipped file ``pidpbc_pin/urdf/<name>.urdf`` is read from the
+    Without parameters the shipped file ``urdf/<name>.urdf`` is read from the
     package data; with parameters the URDF is generated on the fly. Actuated joints come
     from the URDF's transmissions; joint springs and gravity from the registry.
 
@@ -1099,7 +1112,7 @@ def write_all(directory: str | Path) -> list[Path]:
 
 
 def _default_directory() -> Path:
-    where = resources.files(URDF_PACKAGE)
+    where = _urdf_files()
     if not isinstance(where, Path):
         raise URDFError(
             f"the package data {URDF_PACKAGE} is not a directory on disk; pass --out DIR"

@@ -5,7 +5,8 @@ come from this interpreter). In the copy of the source tree, a small test module
 twice: under ``python -m pytest``, which puts the working directory first on ``sys.path`` and
 so imports the source tree, and under the ``pytest`` script, which imports the install. Both
 must pass, and each must have imported the package from where it says. The package data
-(the bundled URDFs) lives inside ``pidpbc_pin/``, so the source tree is a complete package.
+(the bundled URDFs) lives in the top-level ``urdf/``, installed as ``pidpbc_pin.urdf``; a
+source-tree import finds it there.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ def test_pytest_runs_from_a_plain_install_and_from_the_source_tree(tmp_path):
             shutil.copy(REPO / name, src)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     shutil.copytree(REPO / "pidpbc_pin", src / "pidpbc_pin", ignore=ignore)
+    shutil.copytree(REPO / "urdf", src / "urdf", ignore=ignore)
     (src / "tests").mkdir()
     (src / "tests" / "test_probe.py").write_text(PROBE, encoding="utf-8")
     site = tmp_path / "site"

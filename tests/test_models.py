@@ -20,7 +20,7 @@ from pidpbc_pin.errors import PidPbcError, URDFError
 from pidpbc_pin.models import MODELS, ModelParameterError, UnknownModelError
 
 REPO = Path(__file__).resolve().parents[1]
-URDF_DIR = REPO / "pidpbc_pin" / "urdf"
+URDF_DIR = REPO / "urdf"
 NAMES = models.bundled_models()
 
 #: Relative tolerances (to the largest entry of the closed form) of the generic quantities.
@@ -450,6 +450,7 @@ def test_non_editable_install_ships_the_urdf_files(tmp_path):
         shutil.copy(REPO / "README.md", src)
     ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
     shutil.copytree(REPO / "pidpbc_pin", src / "pidpbc_pin", ignore=ignore)
+    shutil.copytree(REPO / "urdf", src / "urdf", ignore=ignore)
     target = tmp_path / "site"
     cmd = [
         sys.executable,
