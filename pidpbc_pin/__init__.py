@@ -44,6 +44,8 @@ _LAZY = {
     "Gains": "controller",
     "GainReport": "controller",
     "PIDPBC": "controller",
+    "Linearization": "analysis",
+    "linearize": "analysis",
 }
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
@@ -55,6 +57,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "GainError",
     "GainReport",
     "Gains",
+    "Linearization",
     "NotInClassError",
     "PIDPBC",
     "PidPbcError",
@@ -66,6 +69,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "__version__",
     "bundled_models",
     "check_assumptions",
+    "linearize",
     "load_model",
     "simulate",
 ]

@@ -785,6 +785,26 @@ class PIDPBC:
             controller=repr(self),
         )
 
+    # ------------------------------------------------------------------ linearisation
+    def linearize(self) -> Any:
+        """Tangent linearisation of the closed loop at (q*, 0, z1*[, 0]) (analytical).
+
+        State (q, qdot, z1), plus z2 with the filtered derivative; both variants. See
+        :func:`pidpbc_pin.analysis.linearize.closed_loop_linearization` for the derivation
+        from Pinocchio's ABA and gravity derivatives. Returns a
+        :class:`~pidpbc_pin.analysis.linearize.Linearization`.
+        """
+        from .analysis.linearize import closed_loop_linearization
+
+        return closed_loop_linearization(self)
+
+    def poles(self) -> np.ndarray:
+        """Closed-loop poles [1/s]: eigenvalues of :meth:`linearize` on the level set of the
+        integrator's invariant (eq. z11) that z1(0) of eq. z10 selects, i.e. without the m
+        structural zeros; 2n of them (2n + m with the filtered derivative), by decreasing
+        real part. The decay rate is ``-poles().real.max()``."""
+        return self.linearize().poles()
+
 
 @dataclass(frozen=True, repr=False)
 class GainReport:

@@ -1,2 +1,13 @@
 """The analysis layer: linearisation, the LQR baseline, gain synthesis, regions of attraction
-and side-by-side comparison. Sits above the robot, the checker, the controller and the engine."""
+and side-by-side comparison. Sits above the robot, the checker, the controller and the engine.
+
+Its public names are re-exported by :mod:`pidpbc_pin` (``pp.linearize``, ``pp.LQR``...).
+"""
+
+from __future__ import annotations
+
+# Imported eagerly: the submodule ``linearize`` shares its name with the function it exports,
+# and this binding must win over the one the import system makes for the submodule.
+from .linearize import ControlUnavailable, Linearization, linearize
+
+__all__ = ["ControlUnavailable", "Linearization", "linearize"]
