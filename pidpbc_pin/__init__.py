@@ -44,6 +44,7 @@ _LAZY = {
     "Gains": "controller",
     "GainReport": "controller",
     "PIDPBC": "controller",
+    "LQR": "analysis",
     "Linearization": "analysis",
     "linearize": "analysis",
 }
@@ -57,6 +58,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "GainError",
     "GainReport",
     "Gains",
+    "LQR",
     "Linearization",
     "NotInClassError",
     "PIDPBC",

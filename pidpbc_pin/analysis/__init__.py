@@ -9,5 +9,13 @@ from __future__ import annotations
 # Imported eagerly: the submodule ``linearize`` shares its name with the function it exports,
 # and this binding must win over the one the import system makes for the submodule.
 from .linearize import ControlUnavailable, Linearization, linearize
+from .lqr import LQR, UnstabilisableError, bryson_weights
 
-__all__ = ["ControlUnavailable", "Linearization", "linearize"]
+__all__ = [
+    "ControlUnavailable",
+    "LQR",
+    "Linearization",
+    "UnstabilisableError",
+    "bryson_weights",
+    "linearize",
+]

@@ -1,0 +1,309 @@
+"""The LQR baseline: infinite-horizon linear-quadratic regulator on the tangent linearisation.
+
+With the plant linearised at the equilibrium (q*, 0) with its holding torque
+:math:`\\tau^\\star = \\nabla V_a(q^\\star)` (:func:`~pidpbc_pin.analysis.linearize.linearize`),
+the controller is
+
+.. math::
+
+    \\tau = \\tau^\\star - K (x - x^\\star), \\qquad x = (q, \\dot q),
+    \\quad x^\\star = (q^\\star, 0), \\qquad K = R^{-1} B^\\top P,
+
+with P the stabilising solution of the continuous algebraic Riccati equation (CARE)
+
+.. math::
+
+    A^\\top P + P A - P B R^{-1} B^\\top P + Q = 0
+
+(``scipy.linalg.solve_continuous_are``). The feed-forward :math:`\\tau^\\star` makes (q*, 0) an
+equilibrium of the nonlinear closed loop, so it regulates to exactly q* (no offset from
+gravity on an incline, unlike a pure state feedback). It minimises
+:math:`\\int_0^\\infty \\delta x^\\top Q\\, \\delta x + \\delta\\tau^\\top R\\, \\delta\\tau\\, dt`
+for the linearisation, and :math:`(x - x^\\star)^\\top P (x - x^\\star)` is a quadratic Lyapunov
+function of the nonlinear closed loop near q*.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+
+from ..errors import ConfigurationError, GainError
+from ..robot import Robot
+from .linearize import Linearization, linearize
+
+__all__ = ["LQR", "UnstabilisableError", "bryson_weights"]
+
+#: Relative threshold under which the smallest singular value of a PBH matrix counts as 0.
+RANK_TOLERANCE = 1e-9
+
+
+class UnstabilisableError(GainError):
+    """No linear feedback stabilises the linearisation: a mode with Re >= 0 is unreachable
+    from the inputs (PBH test), or Q leaves a mode on the imaginary axis unweighted.
+
+    Attributes:
+        eigenvalue: the eigenvalue [1/s] of the offending mode.
+        states: the states that mode involves most.
+    """
+
+    def __init__(self, reason: str, eigenvalue: complex, states: tuple[str, ...]) -> None:
+        self.eigenvalue = complex(eigenvalue)
+        self.states = tuple(states)
+        super().__init__(reason)
+
+
+def _fmt(z: complex) -> str:
+    z = complex(z)
+    return f"{z.real:.4g}" if abs(z.imag) <= 1e-12 * max(1.0, abs(z)) else f"{z:.4g}"
+
+
+def _weight(name: str, value: Any, size: int, strict: bool) -> np.ndarray:
+    """A weight matrix from a scalar, a diagonal (size,) or a (size, size) array, checked."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = float(arr) * np.eye(size)
+    elif arr.shape == (size,):
+        arr = np.diag(arr)
+    if arr.shape != (size, size):
+        raise ConfigurationError(
+            f"weight {name} has shape {np.shape(value)}; expected a scalar, ({size},) for a "
+            f"diagonal or ({size}, {size})"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise GainError(f"weight {name} has non-finite entries")
+    scale = max(1.0, float(np.abs(arr).max()))
+    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * scale):
+        asym = float(np.abs(arr - arr.T).max())
+        raise GainError(f"weight {name} must be symmetric (max |{name} - {name}^T| = {asym:.3g})")
+    arr = 0.5 * (arr + arr.T)
+    w = np.linalg.eigvalsh(arr)
+    if strict and w[0] <= 1e-14 * scale:
+        raise GainError(f"weight {name} must be positive definite (smallest eigenvalue {w[0]:.3g})")
+    if not strict and w[0] < -1e-12 * scale:
+        raise GainError(
+            f"weight {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
+        )
+    arr.setflags(write=False)
+    return arr
+
+
+def bryson_weights(
+    robot: Robot, q_max: Any, v_max: Any, tau_max: Any
+) -> tuple[np.ndarray, np.ndarray]:
+    """Bryson's rule: Q = diag(1/q_max^2, 1/v_max^2), R = diag(1/tau_max^2).
+
+    Args:
+        robot: the robot (for the sizes n and m).
+        q_max: acceptable deviation per coordinate, scalar or (n,) [rad] or [m].
+        v_max: acceptable velocity per coordinate, scalar or (n,) [rad/s] or [m/s].
+        tau_max: acceptable torque per actuator, scalar or (m,) [N m] or [N].
+
+    Returns:
+        (Q, R) for :class:`LQR`.
+    """
+    n, m = robot.n, robot.m
+    parts = []
+    for name, val, size in (("q_max", q_max, n), ("v_max", v_max, n), ("tau_max", tau_max, m)):
+        arr = (
+            np.broadcast_to(np.asarray(val, dtype=float), (size,))
+            if np.ndim(val) == 0
+            else (np.asarray(val, dtype=float))
+        )
+        if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+            raise ConfigurationError(
+                f"{name} = {val!r}: expected a positive scalar or {size} positive numbers"
+            )
+        parts.append(1.0 / arr**2)
+    return np.diag(np.concatenate(parts[:2])), np.diag(parts[2])
+
+
+def _dominant_states(w: np.ndarray, names: tuple[str, ...]) -> tuple[str, ...]:
+    mag = np.abs(w)
+    return tuple(names[i] for i in np.flatnonzero(mag >= 0.3 * mag.max()))
+
+
+def _check_stabilisable(lin: Linearization, Q: np.ndarray) -> None:
+    """PBH tests at every eigenvalue of A with Re >= 0 (reachability from B) and on the
+    imaginary axis (observability through Q): the CARE has a stabilising solution iff both
+    pass."""
+    A, B = lin.A, lin.B
+    N = A.shape[0]
+    scale = max(1.0, float(np.abs(A).max()), float(np.abs(B).max()))
+    w, V = np.linalg.eigh(Q)
+    Qh = (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T  # Q^(1/2), Q >= 0
+    for lam in np.linalg.eigvals(A):
+        if lam.real < -RANK_TOLERANCE * scale:
+            continue
+        U, sv, _ = np.linalg.svd(np.hstack([A - lam * np.eye(N), B]))
+        if sv[-1] <= RANK_TOLERANCE * scale:
+            states = _dominant_states(U[:, -1], lin.state_names)
+            raise UnstabilisableError(
+                f"the linearisation at q* = {np.array2string(lin.q_star, precision=4)} is not "
+                f"stabilisable: the mode with eigenvalue {_fmt(lam)} (Re >= 0), in "
+                f"{', '.join(states)}, cannot be moved by the inputs "
+                f"({', '.join(lin.input_names)}); no LQR (no linear feedback) stabilises q*",
+                lam,
+                states,
+            )
+        if abs(lam.real) > RANK_TOLERANCE * scale:
+            continue
+        _, sv, Vh = np.linalg.svd(np.vstack([A - lam * np.eye(N), Qh]))
+        if sv[-1] <= RANK_TOLERANCE * scale:
+            states = _dominant_states(Vh[-1].conj(), lin.state_names)
+            raise UnstabilisableError(
+                f"weight Q does not see the mode with eigenvalue {_fmt(lam)} on the imaginary "
+                f"axis (in {', '.join(states)}): the Riccati equation has no stabilising "
+                "solution; put weight on those states",
+                lam,
+                states,
+            )
+
+
+class LQR:
+    """LQR state feedback on the tangent linearisation at q*, with the holding torque.
+
+    .. math::
+
+        \\tau = \\tau^\\star - K\\,(x - x^\\star), \\qquad K = R^{-1}B^\\top P,
+        \\qquad A^\\top P + PA - PBR^{-1}B^\\top P + Q = 0.
+
+    **Default weights: Q = I_2n, R = I_m** in SI units ([rad] or [m], [rad/s] or [m/s], [N m]
+    or [N]). The textbook choice, which needs no scale that a URDF may not carry (velocity
+    and effort limits are often placeholders: the bundled models say 1000), and treats an
+    error of 1 rad like one of 1 m. It is a fair untuned baseline: unlike PID-PBC gains it
+    cannot be infeasible. For scaled weights use :func:`bryson_weights`.
+
+    Args:
+        robot: the :class:`~pidpbc_pin.Robot` (the nominal model).
+        q_star: equilibrium (n,) in the paper's order; grad V_u(q_u*) must vanish.
+        Q: state weight, scalar, (2n,) diagonal or (2n, 2n), symmetric positive semi-definite.
+        R: input weight, scalar, (m,) diagonal or (m, m), symmetric positive definite.
+
+    Attributes:
+        robot, q_star, tau_star: the model, the set point, the holding torque grad V_a(q*).
+        Q, R, P, K: the weights, the CARE solution (2n, 2n) and the gain (m, 2n).
+        linearization: the plant's :class:`~pidpbc_pin.analysis.linearize.Linearization`.
+
+    The engine's controller protocol: ``state_size`` 0, ``initial_state`` and ``control``
+    (tau, empty), and set-point changes through :meth:`with_setpoint` (a new CARE at the
+    new equilibrium). Angles of continuous joints enter x - x* unwrapped, as everywhere in
+    the library's minimal coordinates.
+
+    Raises:
+        EquilibriumError: q* is not an equilibrium of the plant for any torque.
+        ConfigurationError: wrong shapes.
+        GainError: weights not symmetric or not (semi-)definite;
+            :class:`UnstabilisableError` (a GainError) when a mode with Re >= 0 cannot be
+            reached from the inputs, naming it.
+
+    >>> import numpy as np, pidpbc_pin as pp
+    >>> lqr = pp.LQR(pp.load_model("cart_pendulum_incline"), np.zeros(2))
+    >>> lqr.K.shape, bool(np.all(lqr.poles().real < 0))
+    ((1, 4), True)
+    """
+
+    def __init__(self, robot: Robot, q_star: Any, Q: Any = None, R: Any = None) -> None:
+        lin = linearize(robot, q_star)
+        n, m = robot.n, robot.m
+        self.robot = robot
+        self.linearization = lin
+        self.q_star = lin.q_star
+        self.tau_star = lin.tau_star
+        self.Q = _weight("Q", 1.0 if Q is None else Q, 2 * n, strict=False)
+        self.R = _weight("R", 1.0 if R is None else R, m, strict=True)
+        _check_stabilisable(lin, self.Q)
+        try:
+            P = scipy.linalg.solve_continuous_are(lin.A, lin.B, self.Q, self.R)
+        except (np.linalg.LinAlgError, ValueError) as exc:  # pragma: no cover - after PBH
+            raise GainError(f"the Riccati equation could not be solved: {exc}") from exc
+        P = 0.5 * (P + P.T)
+        K = np.linalg.solve(self.R, lin.B.T @ P)
+        P.setflags(write=False)
+        K.setflags(write=False)
+        self.P, self.K = P, K
+        self._x_star = lin.x_star
+
+    def __repr__(self) -> str:
+        return (
+            f"LQR({self.robot.name!r}, q_star={np.array2string(self.q_star, precision=4)}, "
+            f"decay_rate={self.decay_rate():.4g})"
+        )
+
+    # ------------------------------------------------------------------ the protocol
+    @property
+    def state_size(self) -> int:
+        """0: a static state feedback."""
+        return 0
+
+    def initial_state(self, q0: Any, v0: Any) -> np.ndarray:
+        """The (empty) controller state."""
+        return np.zeros(0)
+
+    def control(self, q: Any, v: Any, xi: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """(tau (m,) [N] or [N m], empty state rate): the engine's controller protocol."""
+        return self.torque(q, v), np.zeros(0)
+
+    def with_setpoint(self, q_star: Any) -> LQR:
+        """The LQR with the same weights at another equilibrium (linearisation and CARE
+        solved anew there)."""
+        return type(self)(self.robot, q_star, self.Q, self.R)
+
+    def state_jump(self, new: Any, xi: Any) -> np.ndarray:
+        """No controller state to carry across a set-point change."""
+        return np.zeros(0)
+
+    # ------------------------------------------------------------------ the law
+    def error(self, q: Any, v: Any) -> np.ndarray:
+        """x - x* = (q - q*, qdot), (2n,)."""
+        q = self.robot._check_vector(q)
+        v = self.robot._check_vector(v, "v")
+        return np.concatenate([q - self.q_star, v])
+
+    def torque(self, q: Any, v: Any) -> np.ndarray:
+        """tau = tau* - K (x - x*), (m,) [N] or [N m]."""
+        return self.tau_star - self.K @ self.error(q, v)
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of A - B K [1/s], by decreasing real part."""
+        lin = self.linearization
+        w = np.linalg.eigvals(lin.A - lin.B @ self.K)
+        return w[np.lexsort((w.imag, -w.real))]
+
+    def decay_rate(self) -> float:
+        """-max Re of :meth:`poles` [1/s]."""
+        return float(-np.max(self.poles().real))
+
+    def closed_loop(self) -> Linearization:
+        """The linear closed loop A - B K (B: a torque disturbance at the actuators)."""
+        lin = self.linearization
+        return Linearization(
+            lin.A - lin.B @ self.K,
+            lin.B,
+            lin.state_names,
+            lin.input_names,
+            lin.q_star,
+            lin.tau_star,
+            lin.x_star,
+            None,
+            (),
+            f"LQR closed loop on {self.robot.name!r}",
+        )
+
+    # ------------------------------------------------------------------ Lyapunov function
+    def lyapunov(self, q: Any, v: Any) -> float:
+        """V(x) = (x - x*)^T P (x - x*), the CARE's quadratic Lyapunov function."""
+        e = self.error(q, v)
+        return float(e @ self.P @ e)
+
+    def lyapunov_rate(self, q: Any, v: Any) -> float:
+        """dV/dt = 2 (x - x*)^T P f(x) along the **nonlinear** closed loop on the nominal
+        model, f(x) = (qdot, qdd(q, qdot, tau(q, qdot))) by ``pin.aba``. Near x* it tends
+        to -(x - x*)^T (Q + K^T R K)(x - x*)."""
+        e = self.error(q, v)
+        n = self.robot.n
+        qv, vv = e[:n] + self.q_star, e[n:]
+        f = np.concatenate([vv, self.robot.forward_dynamics(qv, vv, self.torque(qv, vv))])
+        return float(2.0 * e @ self.P @ f)
