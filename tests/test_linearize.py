@@ -337,6 +337,24 @@ def test_sec62_paper_gains_poles():
         assert fastest.real == pytest.approx(rate, rel=rel), bandwidth
 
 
+def test_sec62_nonlinear_run_decays_at_the_slowest_pole():
+    """Along the nonlinear Sec. 6.2 run from q(0) = (20 deg, -0.6 m), the slowest modal
+    coordinate w^H (q, qdot) (w its left eigenvector on the static form) decays as
+    exp(Re lambda t): its fitted rate on 3-6 s matches the linearisation (measured 2e-5)."""
+    robot = _robot("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, PAPER_GAINS, [0.0, 0.0])
+    tr = pp.simulate(ctrl, np.array([np.radians(20.0), -0.6]), t_final=6.0, n_out=301)
+    assert tr.success, tr.message
+    red = ctrl.linearize().reduced()
+    w, left = np.linalg.eig(red.A.T)
+    k = int(np.argmax(w.real))
+    modal = np.abs(np.hstack([tr.q, tr.v]) @ left[:, k])
+    late = tr.t >= 3.0
+    rate = np.polyfit(tr.t[late], np.log(modal[late]), 1)[0]
+    assert rate == pytest.approx(w[k].real, rel=1e-3), (rate, w[k])
+    assert -w[k].real == pytest.approx(ctrl.linearize().decay_rate(), rel=1e-12)
+
+
 # ---------------------------------------------------------------------------- Sec. 6.1
 def _polynomial_matrix_roots(robot, gains):
     """Roots of det of the Sec. 6.1 polynomial matrix (s = m = 1), with the m_aa entry that
