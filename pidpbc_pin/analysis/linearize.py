@@ -321,6 +321,27 @@ def _torque_jacobian(
     return [c * Ha, du_dv, -ctrl.KI / g.ke, a * ctrl.KD / g.ke]
 
 
+def _closed_loop_matrix(
+    ctrl: Any,
+    plant_A: np.ndarray,
+    Ba: np.ndarray,
+    Gam: np.ndarray,
+    dtau: list[np.ndarray],
+    N: int,
+) -> np.ndarray:
+    """A of the closed loop (q, qdot, z1[, z2]) from the plant's A and d tau/dx."""
+    n, m = ctrl.robot.n, ctrl.robot.m
+    A = np.zeros((N, N))
+    A[: 2 * n, : 2 * n] = plant_A
+    A[n : 2 * n] += Ba @ np.hstack(dtau)
+    A[2 * n : 2 * n + m, n : 2 * n] = Gam  # dz1/dt = y_d
+    if ctrl.derivative == "filtered":
+        b = ctrl.filter_b
+        A[2 * n + m :, n : 2 * n] = b * Gam  # dz2/dt = b (y_d - z2)
+        A[2 * n + m :, 2 * n + m :] = -b * np.eye(m)
+    return A
+
+
 def closed_loop_linearization(ctrl: Any) -> Linearization:
     """Tangent linearisation of the PID-PBC closed loop at its equilibrium (analytical).
 
@@ -382,16 +403,7 @@ def closed_loop_linearization(ctrl: Any) -> Linearization:
     dtau = _torque_jacobian(ctrl, Aqq, Aqv, Ba, Gam, Ha)
     extra = ("z1",) if ctrl.derivative == "exact" else ("z1", "z2")
     N = 2 * n + m * len(extra)
-    A = np.zeros((N, N))
-    A[:n, n : 2 * n] = np.eye(n)
-    A[n : 2 * n, :n] = Aqq
-    A[n : 2 * n, n : 2 * n] = Aqv
-    A[n : 2 * n] += Ba @ np.hstack(dtau)
-    A[2 * n : 2 * n + m, n : 2 * n] = Gam  # dz1/dt = y_d
-    if ctrl.derivative == "filtered":
-        b = ctrl.filter_b
-        A[2 * n + m :, n : 2 * n] = b * Gam  # dz2/dt = b (y_d - z2)
-        A[2 * n + m :, 2 * n + m :] = -b * np.eye(m)
+    A = _closed_loop_matrix(ctrl, plant.A, Ba, Gam, dtau, N)
     B = np.zeros((N, m))
     B[n : 2 * n] = Ba
     L = np.zeros((m, N))
