@@ -26,11 +26,6 @@ from .errors import (
 )
 from .robot import Robot, Spring
 
-# The submodule ``simulate`` shares its name with the function it exports: import it
-# eagerly so that the package attribute ``simulate`` is the function, whatever is
-# imported later (``from pidpbc_pin.simulate import Trajectory`` would otherwise rebind it).
-from .simulate import Trajectory, simulate
-
 __version__ = "0.1.0"
 
 # Public names defined in submodules that are imported on first use, so that
@@ -44,6 +39,10 @@ _LAZY = {
     "Gains": "controller",
     "GainReport": "controller",
     "PIDPBC": "controller",
+    "Controller": "simulation",
+    "LimitReport": "simulation",
+    "Trajectory": "simulation",
+    "simulate": "simulation",
 }
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
@@ -51,10 +50,12 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "AssumptionReport",
     "AssumptionResult",
     "ConfigurationError",
+    "Controller",
     "EquilibriumError",
     "GainError",
     "GainReport",
     "Gains",
+    "LimitReport",
     "NotInClassError",
     "PIDPBC",
     "PidPbcError",

@@ -188,7 +188,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from .controller import PIDPBC
-    from .simulate import simulate
+    from .simulation import simulate
 
     robot = _load_robot(args.urdf, args.actuated)
     gains = _parse_gains(args.gains)
@@ -225,7 +225,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .assumptions import check_assumptions
     from .controller import PIDPBC, Gains
     from .models import load_model
-    from .simulate import simulate
+    from .simulation import simulate
 
     out = _output_dir(args.out)
     robot = load_model("cart_pendulum_incline")

@@ -531,7 +531,7 @@ class PIDPBC:
             check_class=self.report is not None,
             equilibrium_tol=self.equilibrium_tol,
             _report=self.report,
-        )
+        )._in_form(self.form)
 
     def integrator_jump(self, q_star_new: Any) -> np.ndarray:
         """Change of z1 at a set-point change q* -> q*' (m,).
@@ -784,6 +784,163 @@ class PIDPBC:
             coordinate_names=robot.coordinate_names,
             controller=repr(self),
         )
+
+    # ------------------------------------------------------------------ the engine's protocol
+    #: how the integrator enters the law in simulations: ``"integrator"`` (z1 integrated,
+    #: eq. pidcon1) or ``"static"`` (z1 of eq. z11 from q); see :meth:`with_form`.
+    form: str = "integrator"
+    #: name of the stop condition of :meth:`stop_margin` (the engine's ``Trajectory.status``).
+    stop_name = "det K(q_u)"
+    stop_reason = "the control law (eq. bark) becomes singular (A5 fails along the motion)"
+
+    def _in_form(self, form: str) -> PIDPBC:
+        self.form = form
+        return self
+
+    def with_form(self, form: str) -> PIDPBC:
+        """The same law with z1 integrated (``"integrator"``) or from eq. z11 (``"static"``)."""
+        if form not in ("integrator", "static"):
+            raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
+        import copy
+
+        return copy.copy(self)._in_form(form)
+
+    @property
+    def stop_status(self) -> str | None:
+        """``"singular_gain"``; ``None`` for the filtered derivative, which inverts no K."""
+        return None if self.derivative == "filtered" else "singular_gain"
+
+    @property
+    def state_size(self) -> int:
+        """Size of xi: (z1[, z2]) in the integrator form, () or (z2) in the static form."""
+        k = self._m if self.form == "integrator" else 0
+        return k + (self._m if self.derivative == "filtered" else 0)
+
+    def initial_state(self, q0: Any, v0: Any, *, z1: Any = None, z2: Any = None) -> np.ndarray:
+        """xi(0): z1(0) of eq. z10 (or ``z1``) and z2(0) = y_d(0) (or ``z2``) as they apply."""
+        robot, m = self.robot, self._m
+        parts = []
+        if self.form == "integrator":
+            if z1 is None:
+                parts.append(self.initial_integrator(q0))
+            else:
+                parts.append(robot._check_vector(np.atleast_1d(np.asarray(z1, float)), "z1_0", m))
+        elif z1 is not None:
+            raise ConfigurationError(
+                "z1_0 cannot be given with form='static': the static form sets z1 from q "
+                "(eq. z11)"
+            )
+        if self.derivative == "filtered":
+            if z2 is None:
+                parts.append(self.initial_filter_state(q0, v0))
+            else:
+                parts.append(robot._check_vector(np.atleast_1d(np.asarray(z2, float)), "z2_0", m))
+        elif z2 is not None:
+            raise ConfigurationError("z2_0 is given but the controller uses derivative='exact'")
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def _parts(self, q: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        m = self._m
+        if self.form == "integrator":
+            z1 = xi[:m]
+            z2 = xi[m:] if self.derivative == "filtered" else None
+        else:
+            z1 = self.integrator_from_q(q)
+            z2 = xi if self.derivative == "filtered" else None
+        return z1, z2
+
+    def control(self, q: Any, v: Any, xi: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
+        pidcon1), dz2/dt = b (y_d - z2) (eq. appdif)."""
+        z1, z2 = self._parts(q, xi)
+        tau, yd, _ = self.evaluate(q, v, z1, z2)
+        if z2 is None:
+            return tau, (yd if self.form == "integrator" else np.zeros(0))
+        dz2 = self.filter_b * (yd - z2)
+        return tau, (np.concatenate([yd, dz2]) if self.form == "integrator" else dz2)
+
+    def stop_margin(self, q: Any, v: Any, xi: Any) -> float:
+        """det K(q_u) (the engine stops where it falls, relative to its initial value)."""
+        return self.det_gain(q)
+
+    def state_jump(self, new: PIDPBC, xi: Any) -> np.ndarray:
+        """xi right after switching to ``new`` (another set point): z1 jumps by
+        :meth:`integrator_jump` in the integrator form; z2 and the static form do not jump."""
+        xi = np.array(xi, dtype=float)
+        if self.form == "integrator":
+            s, g = self._s, self.gains
+            xi[: self._m] += (
+                -g.ka * (new.q_star[s:] - self.q_star[s:])
+                - (g.ka - g.ku) * (new._VN_star - self._VN_star)
+                + (new._z1_eq - self._z1_eq)
+            )
+        return xi
+
+    def sampled_update(
+        self, q: Any, v: Any, xi: Any, period: float, memory: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A tick of the sampled-data PID: Tustin's rule on the integrator and the filter.
+
+        .. math::
+
+            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}), \\qquad
+            z_{2,k} = \\frac{(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})}{1 + a},
+            \\ a = \\tfrac{bT}2,
+
+        (the static form takes z1 of eq. z11 at the measured q); ``memory`` is
+        :math:`y_{d,k-1}` (``None`` at the first tick). Returns (tau_k, xi_k, y_{d,k}).
+        """
+        m, T = self._m, float(period)
+        y_k = np.asarray(self.y_d(q, v), dtype=float)
+        xi = np.asarray(xi, dtype=float)
+        parts = []
+        if self.form == "integrator":
+            z1 = xi[:m] if memory is None else xi[:m] + 0.5 * T * (memory + y_k)
+            parts.append(z1)
+        else:
+            z1 = np.asarray(self.integrator_from_q(q), dtype=float)
+        z2 = None
+        if self.derivative == "filtered":
+            z2 = xi[-m:]
+            if memory is not None:
+                a = 0.5 * self.filter_b * T
+                z2 = ((1 - a) * z2 + a * (memory + y_k)) / (1 + a)
+            parts.append(z2)
+        tau, _, _ = self.evaluate(q, v, z1, z2)
+        return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
+
+    def dissipation_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> float:
+        """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. dotu)."""
+        if xi_dot is not None and self.form == "integrator":
+            yd = np.asarray(xi_dot)[: self._m]
+        else:
+            yd = self.y_d(q, v)
+        return float(yd @ self.KP @ yd)
+
+    def diagnostics(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray
+    ) -> dict[str, np.ndarray | None]:
+        """The signals recorded for each sample (rows): z1, z2, u, y_d, K, det_K, H_d, U.
+
+        z1 is the integrator of xi (integrator form) or eq. z11 at q (static form); H_d is
+        :meth:`lyapunov` (eq. tilhd) and U :meth:`storage` (eq. u).
+        """
+        N, m = len(q), self._m
+        z1 = np.empty((N, m))
+        z2 = None if self.derivative != "filtered" else np.asarray(xi, dtype=float)[:, -m:]
+        out = {name: np.empty((N, m)) for name in ("u", "y_d")}
+        K = np.empty((N, m, m))
+        H_d, U = np.empty(N), np.empty(N)
+        for k in range(N):
+            qk, vk = q[k], v[k]
+            z1[k] = xi[k, :m] if self.form == "integrator" else self.integrator_from_q(qk)
+            out["u"][k] = self.input_u(qk, tau[k])
+            out["y_d"][k] = self.y_d(qk, vk)
+            K[k] = np.asarray(self.nonlinear_gain(qk), dtype=float).reshape(m, m)
+            H_d[k] = self.lyapunov(qk, vk)
+            U[k] = self.storage(qk, vk, z1[k])
+        det_K = np.linalg.det(K) if N else np.empty(0)
+        return {"z1": z1, "z2": z2, "K": K, "det_K": det_K, "H_d": H_d, "U": U, **out}
 
 
 @dataclass(frozen=True, repr=False)

@@ -19,7 +19,9 @@ first kind, so that :math:`\\dot M = C + C^\\top`), the gravity part of :math:`\
 ``pin.computeGeneralizedGravity`` and forward dynamics from ``pin.aba``. Joint springs, which
 URDF cannot describe, are added through the ``springs`` argument.
 
-Pinocchio ignores URDF ``<dynamics damping friction>`` in ``aba``; so does this library.
+Pinocchio ignores URDF ``<dynamics damping friction>`` in ``aba``; so do the model's
+methods. The simulation engine applies the plant's damping explicitly
+(:attr:`Robot.damping_coefficients`).
 """
 
 from __future__ import annotations
@@ -854,6 +856,50 @@ class Robot:
                 joint=jname,
                 link=link,
             )
+
+    # ------------------------------------------------------------------ limits and friction
+    def _urdf_limit(self, attribute: str, from_model: np.ndarray) -> np.ndarray:
+        """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none."""
+        out = np.full(self.n, np.inf)
+        if self._urdf_xml is not None:
+            try:
+                root = ET.fromstring(self._urdf_xml)
+            except ET.ParseError:  # pragma: no cover - parsed once already
+                root = None
+            given: dict[str, float] = {}
+            for joint in [] if root is None else root.findall("joint"):
+                lim = joint.find("limit")
+                if lim is not None and lim.get(attribute) is not None:
+                    try:
+                        given[joint.get("name", "")] = float(lim.get(attribute, ""))
+                    except ValueError:
+                        continue
+            for i, c in enumerate(self.coordinate_names):
+                if c in given and math.isfinite(given[c]):
+                    out[i] = abs(given[c])
+            return out
+        vals = self._from_tangent(np.asarray(from_model, dtype=float))
+        return np.where(np.isfinite(vals) & (np.abs(vals) < 1e300), np.abs(vals), np.inf)
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """URDF ``<limit effort>`` per coordinate, (n,) in paper order [N] or [N m].
+
+        ``inf`` where the URDF gives none; unactuated joints often carry ``effort="0"``.
+        """
+        return self._urdf_limit("effort", self.model.effortLimit)
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """URDF ``<limit velocity>`` per coordinate, (n,) in paper order [m/s] or [rad/s];
+        ``inf`` where the URDF gives none."""
+        return self._urdf_limit("velocity", self.model.velocityLimit)
+
+    @property
+    def damping_coefficients(self) -> np.ndarray:
+        """Viscous damping of URDF ``<dynamics damping>`` per coordinate, (n,) in paper order
+        [N s/m] or [N m s/rad] (Pinocchio's ``model.damping``, which ``pin.aba`` ignores)."""
+        return np.array(self._from_tangent(np.asarray(self.model.damping, dtype=float)))
 
     def __repr__(self) -> str:
         return (

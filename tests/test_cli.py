@@ -23,7 +23,7 @@ import pytest
 
 import pidpbc_pin as pp
 from pidpbc_pin import cli
-from pidpbc_pin.simulate import Trajectory
+from pidpbc_pin.simulation import Trajectory
 
 PAPER_GAINS = "ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1"
 Q0_PAPER = ("0.3490658503988659", "-0.6")  # (20 deg, -0.6 m), Sec. 6.2

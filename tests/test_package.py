@@ -19,11 +19,21 @@ def test_all_is_sorted_and_every_name_resolves():
         assert getattr(pp, name) is not None, name
 
 
-def test_simulate_stays_the_function_after_importing_the_submodule():
-    importlib.import_module("pidpbc_pin.simulate")
-    from pidpbc_pin.simulate import Trajectory  # noqa: F401
+def test_simulate_stays_the_function_after_importing_the_engine():
+    """The engine lives in ``pidpbc_pin.simulation``: no submodule shadows the function."""
+    importlib.import_module("pidpbc_pin.simulation")
+    from pidpbc_pin.simulation import Trajectory
 
     assert callable(pp.simulate) and pp.simulate.__name__ == "simulate"
+    assert pp.Trajectory is Trajectory
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("pidpbc_pin.simulate")
+
+
+def test_import_does_not_load_scipy_integrate():
+    code = "import sys, pidpbc_pin; print('scipy.integrate' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_import_is_light():

@@ -18,7 +18,7 @@ from scipy.optimize import brentq
 import pidpbc_pin as pp
 from pidpbc_pin.errors import ConfigurationError, SimulationError
 from pidpbc_pin.models import CartPendulumInclineParams
-from pidpbc_pin.simulate import Trajectory
+from pidpbc_pin.simulation import Trajectory
 
 PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 Q0 = np.array([math.radians(20.0), -0.6])  # (pendulum [rad], cart [m]), Sec. 6.2

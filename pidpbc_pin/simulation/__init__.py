@@ -1,5 +1,39 @@
-"""The simulation engine: the controller protocol, the closed loop and its plants."""
+"""The simulation engine: the controller protocol, the closed loop and its plants.
 
-from .protocol import Controller, SupportsSetpoints, SupportsStop
+- :mod:`.protocol`: what the engine needs of a controller (:class:`Controller` and the
+  optional members);
+- :mod:`.options`: every option of :func:`simulate`, validated once into a frozen dataclass;
+- :mod:`.plant`: the robot that moves (damping, disturbance, saturation);
+- :mod:`.closed_loop`: state layout, vector field, records;
+- :mod:`.continuous` and :mod:`.sampled`: the two ways of running it;
+- :mod:`.trajectory`: the result, :class:`Trajectory`.
 
-__all__ = ["Controller", "SupportsSetpoints", "SupportsStop"]
+Nothing here imports ``scipy.integrate`` until a run starts.
+"""
+
+from .engine import simulate
+from .protocol import (
+    Controller,
+    SupportsDiagnostics,
+    SupportsForms,
+    SupportsSampledData,
+    SupportsSetpoints,
+    SupportsStop,
+    check_controller,
+)
+from .trajectory import DIAGNOSTICS, STATUSES, LimitReport, Trajectory
+
+__all__ = [
+    "DIAGNOSTICS",
+    "STATUSES",
+    "Controller",
+    "LimitReport",
+    "SupportsDiagnostics",
+    "SupportsForms",
+    "SupportsSampledData",
+    "SupportsSetpoints",
+    "SupportsStop",
+    "Trajectory",
+    "check_controller",
+    "simulate",
+]

@@ -15,17 +15,40 @@ paper's coordinate order q = (q_u, q_a) of ``ctrl.robot`` (the *nominal* model t
 was designed on; the engine may move a different plant with the same joints).
 
 Required members: :attr:`robot`, :attr:`q_star`, :attr:`state_size`, :meth:`initial_state`,
-:meth:`control`. Optional members (looked up with ``getattr``; see :class:`SupportsStop`,
-:class:`SupportsSetpoints`): a stop condition and set-point changes.
+:meth:`control`. Optional members (looked up with ``getattr``): a stop condition
+(:class:`SupportsStop`), set-point changes (:class:`SupportsSetpoints`), its own
+discretisation for sampled data (:class:`SupportsSampledData`), recorded signals and a
+dissipation rate (:class:`SupportsDiagnostics`), and alternative forms of the same law
+(:class:`SupportsForms`). :func:`check_controller` says which required member is missing.
 """
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Controller", "SupportsSetpoints", "SupportsStop"]
+from ..errors import ConfigurationError
+
+__all__ = [
+    "REQUIRED_MEMBERS",
+    "Controller",
+    "SupportsDiagnostics",
+    "SupportsForms",
+    "SupportsSampledData",
+    "SupportsSetpoints",
+    "SupportsStop",
+    "check_controller",
+]
+
+#: The members every controller must have, with what each one is.
+REQUIRED_MEMBERS = {
+    "robot": "the nominal Robot the controller was designed on",
+    "q_star": "the set point, (n,)",
+    "state_size": "the size of the controller state xi (0 for a static feedback)",
+    "initial_state": "initial_state(q0, v0) -> xi(0)",
+    "control": "control(q, v, xi) -> (tau, xi_dot)",
+}
 
 
 @runtime_checkable
@@ -84,3 +107,84 @@ class SupportsSetpoints(Protocol):
     def state_jump(self, new: Controller, xi: np.ndarray) -> np.ndarray:
         """The controller state right after switching from ``self`` to ``new``."""
         ...
+
+
+@runtime_checkable
+class SupportsSampledData(Protocol):
+    """Optional: the controller's own discretisation for a sampled-data run.
+
+    Without it the engine holds the rate of the previous tick (forward Euler on xi):
+    :math:`\\xi_k = \\xi_{k-1} + T f(q_{k-1}, \\dot q_{k-1}, \\xi_{k-1})`, then
+    ``tau_k, f_k = control(q_k, v_k, xi_k)``.
+    """
+
+    def sampled_update(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, period: float, memory: Any
+    ) -> tuple[np.ndarray, np.ndarray, Any]:
+        """(tau_k, xi_k, memory_k) at a tick from the measurement (q, v), the state xi_{k-1}
+        held since the previous tick and the previous ``memory`` (``None`` at the first)."""
+        ...
+
+
+@runtime_checkable
+class SupportsDiagnostics(Protocol):
+    """Optional: signals recorded in the :class:`~pidpbc_pin.Trajectory` and a dissipation rate.
+
+    ``diagnostics`` is called once per constant-set-point segment, vectorised over its
+    samples (rows), only when a diagnostic field of the trajectory is first read. It returns
+    a dict with any of the keys of :data:`~pidpbc_pin.simulation.trajectory.DIAGNOSTICS`.
+    """
+
+    def diagnostics(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray
+    ) -> dict[str, np.ndarray]: ...
+
+    def dissipation_rate(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, xi_dot: np.ndarray
+    ) -> float:
+        """The rate integrated by ``simulate(..., record_dissipation=True)``."""
+        ...
+
+
+@runtime_checkable
+class SupportsForms(Protocol):
+    """Optional: ``simulate(..., form=...)`` (PID-PBC: ``"integrator"`` or ``"static"``)."""
+
+    form: str
+
+    def with_form(self, form: str) -> Controller: ...
+
+
+def check_controller(ctrl: Any, what: str = "ctrl") -> None:
+    """Raise :class:`~pidpbc_pin.ConfigurationError` naming each missing required member.
+
+    Checks presence and that ``initial_state`` and ``control`` are callable, ``state_size``
+    a non-negative integer and ``robot`` has ``n``, ``s``, ``m``.
+    """
+    if ctrl is None:
+        raise ConfigurationError(
+            f"{what} is None; expected a controller with members " + ", ".join(REQUIRED_MEMBERS)
+        )
+    missing = [name for name in REQUIRED_MEMBERS if not hasattr(ctrl, name)]
+    if missing:
+        raise ConfigurationError(
+            f"{what} ({type(ctrl).__name__}) is not a controller: it has no "
+            + ", ".join(f"{name!r} ({REQUIRED_MEMBERS[name]})" for name in missing)
+        )
+    for name in ("initial_state", "control"):
+        if not callable(getattr(ctrl, name)):
+            raise ConfigurationError(
+                f"{what}.{name} is not callable; expected {REQUIRED_MEMBERS[name]}"
+            )
+    size = ctrl.state_size
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 0:
+        raise ConfigurationError(
+            f"{what}.state_size must be an integer >= 0, got {size!r}"
+        )
+    robot = ctrl.robot
+    for name in ("n", "s", "m", "coordinate_names"):
+        if not hasattr(robot, name):
+            raise ConfigurationError(
+                f"{what}.robot ({type(robot).__name__}) has no {name!r}; expected a "
+                "pidpbc_pin.Robot"
+            )

@@ -1,6 +1,6 @@
 """3-D playback of a robot or a closed-loop trajectory with MeshCat.
 
-Two ways to watch a :class:`~pidpbc_pin.simulate.Trajectory`:
+Two ways to watch a :class:`~pidpbc_pin.simulation.Trajectory`:
 
 - :func:`play` drives a live MeshCat viewer (Pinocchio's
   ``pinocchio.visualize.MeshcatVisualizer`` with the robot's URDF visual geometry) at the
@@ -681,7 +681,7 @@ def save_html(
     that would raises :class:`NotSelfContained`). No MeshCat server is started.
 
     Args:
-        traj_or_robot: a :class:`~pidpbc_pin.simulate.Trajectory`, or a
+        traj_or_robot: a :class:`~pidpbc_pin.simulation.Trajectory`, or a
             :class:`~pidpbc_pin.robot.Robot` together with ``q``.
         path: HTML file to write (parent folders are created).
         q: with a Robot: one configuration (n,) or a sequence (N, n), in (q_u, q_a) order
@@ -786,7 +786,7 @@ def play(
     output first.
 
     Args:
-        traj_or_robot: a :class:`~pidpbc_pin.simulate.Trajectory`, or a Robot with ``q``.
+        traj_or_robot: a :class:`~pidpbc_pin.simulation.Trajectory`, or a Robot with ``q``.
         q: with a Robot: one configuration (n,) or a sequence (N, n) [rad] / [m].
         t: with a Robot and a sequence q: its times (N,) [s].
         viewer: a ``meshcat.Visualizer`` or a Pinocchio ``MeshcatVisualizer`` returned by an

@@ -16,7 +16,7 @@ registered in pyplot's global figure list, no GUI backend is needed (rendering u
 ``plt.show()`` is never called. In a Jupyter notebook the figure shows once when it is the
 value of a cell.
 
-A trajectory is any object with the fields of :class:`pidpbc_pin.simulate.Trajectory`:
+A trajectory is any object with the fields of :class:`pidpbc_pin.simulation.Trajectory`:
 ``t (N,)``, ``q, v (N, n)``, ``u, tau (N, m)``, ``K (N, m, m)``, ``det_K (N,)``, ``H_d, U
 (N,)``, ``q_star (N, n)`` and ``coordinate_names``; the joint kinds (revolute or prismatic,
 which fix the units) come from ``traj.controller.robot`` when it is there.
@@ -471,7 +471,7 @@ def plot_positions(
     """Positions q(t), one axes per coordinate, set points q*(t) dashed (Figs. 3, 6, 9).
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
@@ -496,7 +496,7 @@ def plot_velocities(
     """Velocities qdot(t) [rad/s] or [m/s], one axes per coordinate (Figs. 4, 7, 10).
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
@@ -520,7 +520,7 @@ def plot_input(
     that it never vanishes).
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         show_tau: also draw the applied generalised force tau (dotted), which differs from u
             by the cancelled potential term of eq. (utau).
         title: figure title.
@@ -550,7 +550,7 @@ def plot_lyapunov(
     and steps across them are not checked.
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory` with fields ``H_d`` and ``U``.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory` with fields ``H_d`` and ``U``.
         rtol: relative tolerance of the monotonicity check [-].
         atol: absolute tolerance of the monotonicity check [J].
         title: figure title.
@@ -578,7 +578,7 @@ def plot_trajectory(
     """Everything in one figure: positions, velocities, input and K, and H_d, U.
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
         show_tau: also draw tau beside u.
         lyapunov: add the column of :func:`plot_lyapunov` (when the trajectory has H_d or U).

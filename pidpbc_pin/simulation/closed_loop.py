@@ -1,0 +1,228 @@
+"""The closed loop of a plant and a controller: state layout, vector field, records.
+
+The integrated state is
+
+.. math::
+
+    x = (q, \\dot q, \\xi[, w]),
+
+q in the paper's order ``(q_u, q_a)``, :math:`\\xi` the controller state of the protocol
+(integrated only for the continuous controller; a sampled-data controller holds it between
+ticks) and :math:`w = \\int |y_d|^2_{K_P} dt` (or the controller's ``dissipation_rate``) when
+``record_dissipation`` is on. The engine reaches the controller only through
+:mod:`~pidpbc_pin.simulation.protocol`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import GainError, PidPbcError
+from .options import Options, fmt
+from .plant import Plant
+
+__all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop"]
+
+
+class NonFinite(Exception):
+    """A non-finite torque at a controller tick (a point of the solution) stops the run."""
+
+    def __init__(self, t: float, x: np.ndarray, what: str, status: str = "nan") -> None:
+        super().__init__(what)
+        self.t, self.x, self.what, self.status = t, x, what, status
+
+
+@dataclass
+class Monitor:
+    """Evaluation count of the vector field and its last non-finite evaluation.
+
+    The vector field never raises: at a non-finite value it returns NaN, which makes the
+    scipy integrator reject the step and retry with a smaller one (a trial point far from the
+    solution can overflow harmlessly). Only when the integrator then gives up is the run
+    stopped, as ``"nan"`` (or ``"singular_gain"``) if the last evaluations were non-finite.
+    """
+
+    nfev: int = 0
+    bad_nfev: int = -(10**9)
+    bad_t: float = float("nan")
+    bad_x: np.ndarray | None = None
+    bad_what: str = ""
+    bad_status: str = "nan"
+
+    def flag(self, t: float, x: np.ndarray, what: str, status: str = "nan") -> None:
+        self.bad_nfev, self.bad_t, self.bad_x = self.nfev, t, np.array(x, dtype=float)
+        self.bad_what, self.bad_status = what, status
+
+    def flag_trial_state(self, t: float, x: np.ndarray, dim: int) -> None:
+        """A non-finite trial state: a consequence of an earlier non-finite value of the same
+        step attempt, whose cause is kept, or else an overflow of the trial state itself."""
+        if self.recent(dim):
+            self.bad_nfev = self.nfev
+        else:
+            self.flag(t, x, "the integrator's trial state")
+
+    def recent(self, dim: int) -> bool:
+        """The last non-finite value came within the last step attempt or so."""
+        return self.nfev - self.bad_nfev <= 20 + 2 * dim
+
+
+@dataclass
+class Stop:
+    """Why and where a run stopped; (t_ok, x_ok) is the last point of the solution kept when
+    (t, x) is a trial point of the integrator rather than a point of the solution."""
+
+    status: str
+    t: float
+    x: np.ndarray
+    detail: str
+    t_ok: float | None = None
+    x_ok: np.ndarray | None = None
+
+
+@dataclass
+class Records:
+    """Samples kept during the run: time, (q, v), xi, held torque (sampled data), segment."""
+
+    t: list[float] = field(default_factory=list)
+    x: list[np.ndarray] = field(default_factory=list)
+    xi: list[np.ndarray] = field(default_factory=list)
+    tau: list[np.ndarray] = field(default_factory=list)
+    seg: list[int] = field(default_factory=list)
+    w: list[float] = field(default_factory=list)
+
+
+class ClosedLoop:
+    """Plant, controller and the bookkeeping of one run (see the module docstring)."""
+
+    def __init__(self, opts: Options) -> None:
+        self.opts = opts
+        ctrl = opts.ctrl
+        self.n, self.m = ctrl.robot.n, ctrl.robot.m
+        n = self.n
+        self.k = int(ctrl.state_size)
+        self.sampled = opts.period > 0
+        self.i_xi = 2 * n
+        self.i_w = 2 * n + (0 if self.sampled else self.k)
+        self.dim = self.i_w + (1 if opts.record_dissipation else 0)
+        self.plant = Plant(opts.plant, opts.damping, opts.disturbance, opts.torque_limits)
+        self.monitor = Monitor()
+        self.records = Records()
+        self.ctrl = opts.controllers[0]
+        self.seg = 0
+        self.held_xi = opts.xi0.copy()
+        self.held_tau = np.zeros(self.m)
+        self.memory: Any = None  # the sampled-data controller's memory between ticks
+        self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
+        self._nan_m = np.full(self.m, np.nan)
+        self._init_stop(ctrl)
+
+    # ------------------------------------------------------------------ stop condition
+    def _init_stop(self, ctrl: Any) -> None:
+        opts = self.opts
+        margin = getattr(ctrl, "stop_margin", None)
+        self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
+        self.watch = opts.det_threshold > 0 and self.stop_status is not None
+        self.margin0 = float("nan")
+        self.sign0, self.scale0 = 1.0, 1.0
+        if self.stop_status is not None:
+            m0 = float(margin(opts.q0, opts.v0, opts.xi0))
+            self.margin0 = m0
+            self.sign0 = math.copysign(1.0, m0)
+            self.scale0 = abs(m0) if (math.isfinite(m0) and m0 != 0.0) else 1.0
+
+    def stop_event(self, t: float, x: np.ndarray) -> float:
+        """Relative stop margin minus ``det_threshold``: positive while the law is defined."""
+        n = self.n
+        margin = self.ctrl.stop_margin(x[:n], x[n:2 * n], self.xi_of(x))
+        return self.sign0 * float(margin) / self.scale0 - self.opts.det_threshold
+
+    def norm_event(self, t: float, x: np.ndarray) -> float:
+        return self.opts.max_state_norm - float(np.max(np.abs(x[: 2 * self.n])))
+
+    def events(self) -> list[Any]:
+        return [self.stop_event if self.watch else (lambda t, x: 1.0), self.norm_event]
+
+    # ------------------------------------------------------------------ state
+    def initial_state(self) -> np.ndarray:
+        n, opts = self.n, self.opts
+        x = np.zeros(self.dim)
+        x[:n], x[n:2 * n] = opts.q0, opts.v0
+        if not self.sampled:
+            x[self.i_xi:self.i_w] = opts.xi0
+        return x
+
+    def xi_of(self, x: np.ndarray) -> np.ndarray:
+        return self.held_xi if self.sampled else x[self.i_xi:self.i_w]
+
+    def switch(self, seg: int, x: np.ndarray) -> None:
+        """Set-point change to segment ``seg``: the controller state jumps (state_jump)."""
+        old, new = self.ctrl, self.opts.controllers[seg]
+        xi = np.asarray(old.state_jump(new, self.xi_of(x).copy()), dtype=float).reshape(-1)
+        if self.sampled:
+            self.held_xi = xi
+        else:
+            x[self.i_xi:self.i_w] = xi
+        self.ctrl, self.seg = new, seg
+
+    # ------------------------------------------------------------------ controller
+    def control(self, c: Any, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray,
+                xi: np.ndarray) -> tuple[np.ndarray, Any]:
+        """(tau, xi_dot); NaN torque, flagged in the monitor, where the law is undefined."""
+        try:
+            tau, xidot = c.control(q, v, xi)
+        except GainError as exc:
+            self.monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
+            return self._nan_m, None
+        except (PidPbcError, np.linalg.LinAlgError) as exc:
+            self.monitor.flag(t, x, f"the controller's torque ({exc})")
+            return self._nan_m, None
+        tau = np.asarray(tau, dtype=float)
+        if not np.all(np.isfinite(tau)):
+            self.monitor.flag(t, x, f"the controller's torque ({fmt(tau)})")
+        return tau, xidot
+
+    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
+        self.monitor.nfev += 1
+        n = self.n
+        q, v = x[:n], x[n:2 * n]
+        out = np.empty(self.dim)
+        if not np.all(np.isfinite(x)):
+            self.monitor.flag_trial_state(t, x, self.dim)
+            out.fill(np.nan)
+            return out
+        c = self.ctrl
+        xidot = None
+        if self.sampled:
+            tau = self.held_tau
+            xi = self.held_xi
+        else:
+            xi = x[self.i_xi:self.i_w]
+            tau, xidot = self.control(c, t, x, q, v, xi)
+            if not np.all(np.isfinite(tau)):
+                out.fill(np.nan)
+                return out
+            if self.k:
+                out[self.i_xi:self.i_w] = xidot
+        out[:n] = v
+        out[n:2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
+        if self.opts.record_dissipation:
+            out[self.i_w] = c.dissipation_rate(q, v, xi, xidot)
+        if not np.all(np.isfinite(out)):
+            self.monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
+        return out
+
+    # ------------------------------------------------------------------ records
+    def record(self, t: float, x: np.ndarray) -> None:
+        r = self.records
+        r.t.append(t)
+        r.x.append(x[: 2 * self.n].copy())
+        r.xi.append(np.array(self.xi_of(x), dtype=float))
+        if self.sampled:
+            r.tau.append(self.held_tau)
+        r.seg.append(self.seg)
+        r.w.append(float(x[self.i_w]) if self.opts.record_dissipation else 0.0)

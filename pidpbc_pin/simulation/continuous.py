@@ -1,0 +1,155 @@
+"""The continuous controller: the closed loop integrated by a scipy ``OdeSolver``.
+
+Between set-point changes the closed-loop state :math:`x = (q, \\dot q, \\xi[, w])` is
+integrated by ``scipy.integrate.DOP853`` (default; or another ``method``) stepping on its
+own, with the stop events located by Brent's method on the solver's dense output of the
+step where they change sign, as ``solve_ivp`` does; output samples are read from the dense
+output of the step covering them.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from .closed_loop import ClosedLoop, Monitor, Stop
+
+__all__ = ["integrate", "run_continuous", "solver_class"]
+
+_EVENT_STATUS = ("singular_gain", "diverged")
+_EPS = np.finfo(float).eps
+
+
+def solver_class(method: str) -> Any:
+    """The scipy OdeSolver class of ``method`` (imported here: scipy.integrate is lazy)."""
+    import scipy.integrate as si
+
+    return getattr(si, method)
+
+
+def _event_root(ev: Callable[[float, np.ndarray], float], sol: Any, t_old: float,
+                t_new: float, gb: float) -> float:
+    from scipy.optimize import brentq
+
+    if gb == 0:
+        return t_new
+    return float(brentq(lambda tt: ev(tt, sol(tt)), t_old, t_new, xtol=4 * _EPS, rtol=4 * _EPS))
+
+
+def _failed(solver: Any, msg: Any, monitor: Monitor) -> Stop:
+    y = np.array(solver.y, dtype=float)
+    if monitor.recent(y.size) and monitor.bad_x is not None:
+        return Stop(monitor.bad_status, monitor.bad_t, monitor.bad_x, monitor.bad_what,
+                    solver.t, y)
+    return Stop("integration_failed", solver.t, y, str(msg))
+
+
+def integrate(
+    fun: Callable[[float, np.ndarray], np.ndarray],
+    t0: float,
+    x0: np.ndarray,
+    t1: float,
+    t_out: np.ndarray,
+    events: Sequence[Callable[[float, np.ndarray], float]],
+    opts: dict[str, Any],
+    first_step: float | None,
+    progress: Callable[[float], None] | None,
+    emit: Callable[[float, np.ndarray], None],
+    monitor: Monitor,
+) -> tuple[Stop | None, float, np.ndarray, float | None]:
+    """Integrate x' = fun(t, x) from t0 to t1 with a scipy OdeSolver, sampling at t_out.
+
+    ``t_out`` lies strictly inside (t0, t1); each sample is passed to ``emit(t, x)`` as soon
+    as the step covering it is accepted. Event functions are positive inside the admissible
+    region; a sign change (+ to -) between two accepted steps is located by Brent's method
+    on the solver's dense output, as ``solve_ivp`` does, and stops the run.
+
+    Returns (stop or None, t reached, x reached, last step size).
+    """
+    if t1 <= t0:
+        return None, t0, x0, first_step
+    fs = None if first_step is None else min(first_step, t1 - t0)
+    kw = {"rtol": opts["rtol"], "atol": opts["atol"]}
+    if opts["method"] != "LSODA":
+        kw["max_step"] = opts["max_step"]
+    if not np.all(np.isfinite(fun(t0, x0))):
+        # non-finite at a point of the solution itself: nothing to retry
+        return (Stop(monitor.bad_status, t0, np.array(x0, dtype=float), monitor.bad_what),
+                t0, x0, None)
+    solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
+    g_old = [ev(t0, x0) for ev in events]
+    k_out = 0
+    while True:
+        if opts["budget"][0] <= 0:
+            y = solver.y.copy()
+            detail = (
+                f"the step budget max_steps = {opts['max_steps']} is exhausted (the closed loop "
+                "needs ever smaller steps: very fast or nearly singular motion)"
+            )
+            return Stop("integration_failed", solver.t, y, detail), solver.t, y, None
+        opts["budget"][0] -= 1
+        msg = solver.step()
+        if solver.status == "failed":
+            stop = _failed(solver, msg, monitor)
+            return stop, solver.t, stop.x_ok if stop.x_ok is not None else stop.x, None
+        t_old, t_new = solver.t_old, solver.t
+        y_new = solver.y
+        if not np.all(np.isfinite(y_new)):
+            stop = Stop("nan", t_new, np.array(y_new, dtype=float), "the integrated state",
+                        t_old, None)
+            return stop, t_old, y_new, None
+        sol = solver.dense_output()
+        g_new = [ev(t_new, y_new) for ev in events]
+        t_stop, which = None, -1
+        for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
+            if ga > 0 and gb <= 0:
+                root = _event_root(events[i], sol, t_old, t_new, gb)
+                if t_stop is None or root < t_stop:
+                    t_stop, which = root, i
+        t_hi = t_new if t_stop is None else t_stop
+        while k_out < t_out.size and t_out[k_out] <= t_hi:
+            emit(float(t_out[k_out]), np.asarray(sol(t_out[k_out]), dtype=float))
+            k_out += 1
+        if t_stop is not None:
+            x_stop = np.asarray(sol(t_stop), dtype=float)
+            return Stop(_EVENT_STATUS[which], t_stop, x_stop, ""), t_stop, x_stop, None
+        g_old = g_new
+        if progress is not None:
+            progress(t_new)
+        if solver.status == "finished":
+            step = getattr(solver, "h_abs", None)
+            return None, t_new, y_new.copy(), step
+
+
+def solver_options(loop: ClosedLoop) -> dict[str, Any]:
+    o = loop.opts
+    return {"cls": solver_class(o.method), "method": o.method, "rtol": o.rtol, "atol": o.atol,
+            "max_step": o.max_step, "max_steps": o.max_steps,
+            "budget": [np.inf if o.max_steps is None else o.max_steps]}
+
+
+def run_continuous(loop: ClosedLoop, report: Callable[[float], None] | None
+                   ) -> tuple[Stop | None, np.ndarray]:
+    """Integrate the continuous closed loop over every set-point segment; returns
+    (stop or None, final state)."""
+    o = loop.opts
+    x = loop.initial_state()
+    opts = solver_options(loop)
+    events = loop.events()
+    grid = o.grid
+    step: float | None = None
+    stop: Stop | None = None
+    for seg in range(len(o.controllers)):
+        ta, tb = o.bounds[seg], o.bounds[seg + 1]
+        if seg > 0:
+            loop.switch(seg, x)  # the left limit at ta ended the previous segment
+        inner = grid[(grid > ta) & (grid < tb)]
+        loop.record(ta, x)
+        stop, _, x, step = integrate(loop.rhs, ta, x, tb, inner, events, opts, step, report,
+                                     loop.record, loop.monitor)
+        if stop is not None:
+            break
+        loop.record(tb, x)
+    return stop, x

@@ -1,0 +1,286 @@
+"""``simulate``: validate the options, run the closed loop, assemble the :class:`Trajectory`."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from ..errors import PidPbcError, SimulationError
+from .closed_loop import ClosedLoop, NonFinite, Stop
+from .continuous import run_continuous
+from .options import Options, fmt, make_options
+from .sampled import run_sampled
+from .trajectory import Trajectory
+
+__all__ = ["ENGINES", "run_pinocchio", "simulate"]
+
+
+def _check_initial_law(o: Options) -> None:
+    """The control law must be defined at the initial state (else nothing can start)."""
+    try:
+        o.ctrl.control(o.q0, o.v0, o.xi0)
+    except PidPbcError as exc:
+        raise SimulationError(
+            f"the control law is not defined at the initial state q0 = {fmt(o.q0)}, v0 = "
+            f"{fmt(o.v0)}: {exc}; change the gains or q0"
+        ) from exc
+
+
+def _progress(o: Options) -> Callable[[float], None] | None:
+    if o.progress is None:
+        return None
+    callback, t_final = o.progress, o.t_final
+    next_report = [0.0]
+
+    def report(t: float) -> None:
+        if t >= next_report[0]:
+            callback(t, t_final)
+            next_report[0] = t + 0.01 * t_final
+
+    return report
+
+
+def _message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
+    o = loop.opts
+    if stop is None:
+        return "success", f"reached t_final = {o.t_final:g} s"
+    n = loop.n
+    names = list(o.ctrl.robot.coordinate_names)
+    where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n:2 * n])}"
+    status = stop.status
+    if status == "singular_gain" and not stop.detail:
+        c = loop.ctrl
+        value = float(c.stop_margin(stop.x[:n], stop.x[n:2 * n], loop.xi_of(stop.x)))
+        name = getattr(c, "stop_name", "the stop margin")
+        reason = getattr(c, "stop_reason", "the control law becomes undefined")
+        message = (
+            f"{name} reached {value:.4g}, {abs(value) / loop.scale0:.3g} of its initial value "
+            f"{loop.margin0:.4g} (threshold {o.det_threshold:g}), {where}: {reason}"
+        )
+    elif status == "diverged":
+        message = f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}"
+    elif status in ("nan", "singular_gain"):
+        message = f"{stop.detail} became NaN or inf {where}"
+    else:
+        message = f"the integrator ({o.method}) failed: {stop.detail} {where}"
+    if stop.t_ok is not None:
+        message += (
+            f" (a trial point of the integrator; the trajectory ends at the last accepted "
+            f"step, t = {stop.t_ok:.6g} s)"
+        )
+    return status, message
+
+
+def run_pinocchio(o: Options) -> Trajectory:
+    """The closed loop on the Pinocchio plant (continuous or sampled data)."""
+    _check_initial_law(o)
+    loop = ClosedLoop(o)
+    report = _progress(o)
+    wall0 = time.perf_counter()
+    # Trial points of a rejected step may overflow; that is handled, not warned about.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        try:
+            stop, _ = (run_sampled if loop.sampled else run_continuous)(loop, report)
+        except NonFinite as exc:
+            stop = Stop(exc.status, exc.t, exc.x, exc.what)
+    wall = time.perf_counter() - wall0
+    status, message = _message(loop, stop)
+    if stop is not None:
+        t_last, x_last = (stop.t, stop.x) if stop.t_ok is None else (stop.t_ok, stop.x_ok)
+        rec = loop.records
+        if x_last is not None and np.all(np.isfinite(x_last[: 2 * loop.n])):
+            if not rec.t or t_last > rec.t[-1]:
+                loop.record(t_last, x_last)
+    from .assemble import assemble
+
+    return assemble(loop, status, message, wall)
+
+
+#: Physics engines by name: ``simulate(..., engine=name)`` calls ``ENGINES[name](options)``.
+ENGINES: dict[str, Callable[[Options], Trajectory]] = {"pinocchio": run_pinocchio}
+
+
+def simulate(
+    ctrl: Any,
+    q0: Any,
+    v0: Any = None,
+    t_final: float = 10.0,
+    setpoints: Iterable[tuple[float, Any]] = (),
+    *,
+    z1_0: Any = None,
+    z2_0: Any = None,
+    xi0: Any = None,
+    form: str | None = None,
+    control_period: float | None = None,
+    t_eval: Any = None,
+    n_out: int = 1001,
+    method: str = "DOP853",
+    rtol: float = 1e-9,
+    atol: float = 1e-11,
+    max_step: float = np.inf,
+    det_threshold: float = 1e-3,
+    max_state_norm: float = 1e4,
+    max_steps: int | None = 1_000_000,
+    record_dissipation: bool = False,
+    progress: Callable[[float, float], None] | None = None,
+    plant: Any = None,
+    damping: bool = True,
+    disturbance: Any = None,
+    measurement_noise: Any = None,
+    seed: int | None = None,
+    torque_limits: Any = None,
+    engine: str = "pinocchio",
+) -> Trajectory:
+    """Simulate a robot in closed loop with a controller, from (q0, v0).
+
+    ``ctrl`` is any object of the :class:`~pidpbc_pin.simulation.Controller` protocol (a
+    :class:`~pidpbc_pin.PIDPBC`, the LQR baseline, a user's class); the engine reaches it only
+    through that protocol. For the PID-PBC the closed loop is eq. lagr with the actuated
+    forces of the controller,
+
+    .. math::
+
+        M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\,\\tau(q, \\dot q, z_1[, z_2]),
+        \\qquad \\dot z_1 = y_d, \\qquad [\\dot z_2 = b (y_d - z_2)],
+
+    with :math:`\\ddot q` from ``pin.aba`` and :math:`\\tau` from ``ctrl.torque`` (eqs. bark,
+    bark0, bfS, or appdif for the filtered derivative).
+
+    **Set-point changes.** The PID's equilibrium is fixed by the constant :math:`\\kappa` in
+    the integrated form of the integrator (eq. z11),
+
+    .. math::
+
+        z_1 = k_a q_a + (k_a - k_u) V_N(q_u) + \\kappa,
+
+    which eq. z10 sets to :math:`\\kappa = -k_a q_a^\\star - (k_a - k_u) V_N(q_u^\\star)` so
+    that :math:`u = 0` exactly at :math:`q^\\star` (eq. uatequ). :math:`\\dot z_1 = y_d`
+    vanishes at every rest configuration, so the integrator alone cannot move the
+    equilibrium: a new set point :math:`q^\\star + \\Delta q^\\star` needs :math:`\\kappa`, hence
+    :math:`z_1`, to jump by
+
+    .. math::
+
+        \\Delta z_1 = -k_a \\Delta q_a^\\star - (k_a - k_u)\\,[V_N(q_u^\\star + \\Delta q_u^\\star)
+        - V_N(q_u^\\star)]
+
+    (``ctrl.integrator_jump``). Without the jump the closed loop keeps regulating to the old
+    :math:`q^\\star`. The run is integrated piecewise between changes and the jump applied at
+    each; the trajectory then coincides with the static feedback ``form="static"``, where
+    :math:`z_1` is replaced by eq. z11 with the :math:`\\kappa` of the set point in force.
+
+    **Sampled data.** With ``control_period=T`` the controller runs at the instants
+    :math:`t_k = kT` only: it measures :math:`(q, \\dot q)(t_k)`, updates its integrator by
+    the trapezoidal (Tustin) rule :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} +
+    y_{d,k})` (and the filter of eq. appdif by its Tustin discretisation), and holds
+    :math:`\\tau_k` constant until :math:`t_{k+1}` (zero-order hold), as a digital controller
+    on hardware does. A set-point change takes effect (jump of :math:`z_1`) at its instant;
+    the held torque changes at the next tick. As T -> 0 the result converges to the
+    continuous closed loop.
+
+    **Stops.** The run stops, with :attr:`Trajectory.status` and a message naming the time
+    and state, when
+
+    - ``"singular_gain"``: :math:`\\det K(q_u)\\,\\mathrm{sign}(\\det K(q_u(0))) / |\\det
+      K(q_u(0))|` falls to ``det_threshold``: the control law (eq. bark) is becoming
+      singular because A5 fails along the motion (disable with ``det_threshold=0``);
+    - ``"diverged"``: :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` reaches
+      ``max_state_norm``;
+    - ``"nan"``: the controller or the dynamics returned NaN or inf;
+    - ``"integration_failed"``: the scipy integrator could not continue (step size too
+      small).
+
+    **Plant.** ``plant`` (default: the controller's own ``robot``) is the robot that moves,
+    with the same joints; see :mod:`pidpbc_pin.simulation.plant` for the equation (URDF
+    damping applied explicitly, saturation, matched disturbance). **Measurement noise** is
+    applied only with a ``control_period``: the controller sees
+    :math:`(q + n_q, \\dot q + n_v)(t_k)` with one seeded Gaussian sample per tick, held like
+    the torque, while the plant integrates the true state; on the continuous controller an
+    adaptive integrator's trial points would sample the noise at arbitrary instants, so it
+    is refused there.
+
+    Args:
+        ctrl: a controller of the protocol (its set point is the initial one).
+        q0: initial configuration (n,) [m]/[rad], order ``robot.coordinate_names``.
+        v0: initial velocity (n,) [m/s]/[rad/s]; default zero.
+        t_final: final time [s], > 0.
+        setpoints: set-point changes ``[(t_1, q_star_1), (t_2, q_star_2), ...]`` with
+            ``0 < t_1 < t_2 < ... < t_final`` [s]; each ``q_star`` is a full configuration
+            (n,) or the actuated part (m,) only (the unactuated part is kept). Each must be
+            assignable (``ctrl.with_setpoint``, Prop. 2).
+        xi0: initial controller state (``state_size``,); default ``ctrl.initial_state(q0, v0)``.
+        z1_0: PID-PBC integrator initial condition (m,); default ``ctrl.initial_integrator(q0)``
+            (eq. z10 with cancellation, its Prop. 4 counterpart without). Another value
+            regulates to another equilibrium (or none).
+        z2_0: filter initial condition (m,) for ``derivative="filtered"``; default
+            ``ctrl.initial_filter_state(q0, v0)``.
+        form: ``"integrator"`` (z1 integrated, the dynamic PID of eq. pidcon1) or
+            ``"static"`` (z1 replaced by eq. z11, ``ctrl.integrator_from_q``); ``None``: the
+            controller's own (``ctrl.with_form``).
+        control_period: sampling period T [s] of a sampled-data controller, or ``None``
+            for the continuous controller.
+        t_eval: output times [s] within [0, t_final]; the start, end, stop and set-point
+            change instants are added. Default: ``n_out`` equally spaced times.
+        n_out: number of equally spaced output times when ``t_eval`` is ``None``, 2 to
+            10**7.
+        method: scipy integrator, one of ``DOP853`` (default; explicit, order 8, best for
+            these tolerances), ``RK45``, ``RK23``, ``Radau``, ``BDF``, ``LSODA``.
+        rtol, atol: integrator tolerances.
+        max_step: largest step [s], >= 1e-6 s and at most 10**8 steps in ``t_final``.
+        det_threshold: relative level of :math:`\\det K` that stops the run (see above).
+        max_state_norm: bound on :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` [m], [rad],
+            [m/s], [rad/s] that stops the run as diverged. The default 1e4 is beyond the
+            motion of a regulated robot (a reaction wheel may legitimately spin at 1e3
+            rad/s); a lower bound stops a runaway sooner, before it makes the integrator
+            crawl.
+        max_steps: budget of integrator steps for the whole run (``None``: unlimited);
+            exhausting it stops the run as ``"integration_failed"``.
+        record_dissipation: also integrate :math:`\\int_0^t |y_d|^2_{K_P}\\,ds` as an extra
+            state (:attr:`Trajectory.dissipation`), for checking eq. dotu in integrated form.
+        progress: ``progress(t, t_final)`` called after integrator steps, at most every 1 %
+            of ``t_final``.
+        plant: the :class:`~pidpbc_pin.Robot` that moves (same joint names, order and kinds
+            as ``ctrl.robot``); default ``ctrl.robot``.
+        damping: apply the plant URDF's ``<dynamics damping>`` as :math:`-D\\dot q`.
+        disturbance: matched disturbance torque added to the applied tau: constant (m,) or
+            a callable ``t -> (m,)`` [N] or [N m].
+        measurement_noise: std of the noise on (q, qdot) seen by a sampled-data controller:
+            a number, a (2n,) array or a pair (std_q, std_qdot) [m], [rad], [m/s], [rad/s].
+        seed: seed of the measurement noise (an integer >= 0).
+        torque_limits: ``None``, (m,) limits [N] or [N m] (``inf``: none) or ``"urdf"``
+            (the plant's effort limits): the applied torque is clipped;
+            :attr:`Trajectory.torque_saturation` counts the saturated samples (ticks with a
+            ``control_period``) and gives the peak ratio |tau|/limit of the command.
+        engine: ``"pinocchio"`` (physics engines register in ``engine.ENGINES``).
+
+    Returns:
+        The :class:`Trajectory`; check :attr:`Trajectory.status`.
+
+    :attr:`Trajectory.velocity_limit` reports |qdot| against the plant URDF's velocity limits
+    (count and peak ratio; nothing is enforced).
+
+    Raises:
+        ConfigurationError: an object that is not a controller (naming the missing member),
+            wrong shapes, NaN or inf in q0, v0, z1_0, z2_0, t_eval, bad t_final,
+            tolerances, period, method or form, set-point times not increasing within
+            (0, t_final), a plant with other joints, bad plant options.
+        SimulationError: a set point that is not assignable, or a control law already
+            singular at the initial state.
+    """
+    kw = dict(locals())
+    for name in ("ctrl", "q0", "v0", "t_final", "setpoints"):
+        kw.pop(name)
+    opts = make_options(ctrl, q0, v0, t_final, setpoints, kw)
+    runner = ENGINES.get(opts.engine)
+    if runner is None:
+        from ..errors import ConfigurationError
+
+        raise ConfigurationError(
+            f"engine={opts.engine!r} is not available in this installation; available: "
+            + ", ".join(map(repr, ENGINES))
+        )
+    return runner(opts)
+

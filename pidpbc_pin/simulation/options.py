@@ -1,0 +1,340 @@
+"""Every option of :func:`~pidpbc_pin.simulate`, validated once into a frozen :class:`Options`.
+
+Bad input raises :class:`~pidpbc_pin.ConfigurationError` naming the argument, what was given
+and what is accepted. Limits that keep a run from hanging on a typo:
+
+- at most :data:`MAX_SAMPLES` (10**7) output samples (``n_out`` or ``len(t_eval)``);
+- ``control_period`` and ``max_step`` at least :data:`MIN_PERIOD` (1e-6 s), and at most
+  :data:`MAX_TICKS` (10**8) of them in ``t_final``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError, SimulationError
+from .protocol import check_controller
+
+__all__ = ["MAX_SAMPLES", "MAX_TICKS", "METHODS", "MIN_PERIOD", "Options", "make_options"]
+
+#: Largest number of recorded samples.
+MAX_SAMPLES = 10**7
+#: Smallest control period and max_step [s].
+MIN_PERIOD = 1e-6
+#: Largest number of control periods (or max_step intervals) in t_final.
+MAX_TICKS = 10**8
+#: The scipy integrators ``method`` accepts.
+METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
+#: The physics engines ``engine`` accepts (others register in ``engine.ENGINES``).
+ENGINE_NAMES = ("pinocchio", "mujoco")
+
+
+@dataclass(frozen=True)
+class Options:
+    """The validated options of one run (see :func:`~pidpbc_pin.simulate` for meanings).
+
+    ``controllers[i]`` regulates from ``bounds[i]`` to ``bounds[i + 1]`` [s]; ``grid`` holds
+    the output times; ``xi0`` the controller state at t = 0; ``period`` is 0.0 for the
+    continuous controller.
+    """
+
+    ctrl: Any
+    controllers: tuple[Any, ...]
+    bounds: tuple[float, ...]
+    q0: np.ndarray
+    v0: np.ndarray
+    xi0: np.ndarray
+    t_final: float
+    grid: np.ndarray
+    period: float
+    method: str
+    rtol: float
+    atol: float
+    max_step: float
+    det_threshold: float
+    max_state_norm: float
+    max_steps: int | None
+    record_dissipation: bool
+    progress: Callable[[float, float], None] | None
+    plant: Any
+    damping: bool
+    disturbance: Any
+    noise_std: np.ndarray | None
+    seed: int | None
+    torque_limits: np.ndarray | None
+    engine: str
+
+    @property
+    def setpoint_times(self) -> tuple[float, ...]:
+        return self.bounds[1:-1]
+
+    @property
+    def control_period(self) -> float | None:
+        return self.period if self.period > 0 else None
+
+
+def fmt(x: Any) -> str:
+    """A vector as text, 6 significant digits."""
+    return np.array2string(np.asarray(x), precision=6, separator=", ", max_line_width=200)
+
+
+def number(name: str, value: Any, unit: str = "") -> float:
+    """A real number (not a bool, not a string), else ConfigurationError naming ``name``."""
+    u = f" {unit}" if unit else ""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise ConfigurationError(f"{name} must be a number{u}, got {value!r}")
+    try:
+        return float(value)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{name} must be a number{u}, got {value!r}") from exc
+
+
+def vector(x: Any, size: int, what: str, names: Sequence[str] | None = None) -> np.ndarray:
+    """A finite float64 vector of length ``size`` (a copy), else ConfigurationError."""
+    if isinstance(x, (str, bytes)) or (
+        np.ndim(x) > 0 and any(isinstance(e, (bool, np.bool_)) for e in np.ravel(x).tolist())
+    ):
+        raise ConfigurationError(f"{what} must be {size} numbers, got {x!r}")
+    try:
+        arr = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{what} must be {size} numbers, got {x!r}") from exc
+    if arr.ndim != 1 or arr.shape[0] != size:
+        extra = f" (coordinates {tuple(names)})" if names else ""
+        raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({size},){extra}")
+    if not np.all(np.isfinite(arr)):
+        bad = [int(i) for i in np.flatnonzero(~np.isfinite(arr))]
+        which = ", ".join(names[i] for i in bad) if names else ", ".join(map(str, bad))
+        raise ConfigurationError(f"{what} has non-finite entries (NaN or inf) at {which}")
+    return arr.copy()
+
+
+def _integer(name: str, value: Any, low: int, high: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float)):
+        raise ConfigurationError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+    if isinstance(value, float) and not value.is_integer():
+        raise ConfigurationError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+    if not low <= int(value) <= high:
+        raise ConfigurationError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
+def _positive(name: str, value: Any, unit: str = "") -> float:
+    val = number(name, value, unit)
+    if not (math.isfinite(val) and val > 0):
+        raise ConfigurationError(f"{name} must be finite and > 0{' ' + unit if unit else ''}, "
+                                 f"got {value!r}")
+    return val
+
+
+def _time_options(t_final: Any, control_period: Any, max_step: Any) -> tuple[float, float, float]:
+    tf = number("t_final", t_final, "[s]")
+    if not (math.isfinite(tf) and tf > 0):
+        raise ConfigurationError(f"t_final must be finite and > 0 [s], got {t_final!r}")
+    period = 0.0
+    if control_period is not None:
+        period = number("control_period", control_period, "[s]")
+        if not (math.isfinite(period) and 0 < period <= tf):
+            raise ConfigurationError(
+                f"control_period must be in (0, t_final = {tf:g}] [s], got {control_period!r}"
+            )
+        if period < MIN_PERIOD or tf / period > MAX_TICKS:
+            raise ConfigurationError(
+                f"control_period = {period:g} s is too small: it must be >= {MIN_PERIOD:g} s "
+                f"and give at most {MAX_TICKS:.0e} ticks in t_final = {tf:g} s"
+            )
+    step = number("max_step", max_step, "[s]")
+    if not step > 0:
+        raise ConfigurationError(f"max_step must be > 0 [s], got {max_step!r}")
+    if math.isfinite(step) and (step < MIN_PERIOD or tf / step > MAX_TICKS):
+        raise ConfigurationError(
+            f"max_step = {step:g} s is too small: it must be >= {MIN_PERIOD:g} s and give at "
+            f"most {MAX_TICKS:.0e} steps in t_final = {tf:g} s"
+        )
+    return tf, period, step
+
+
+def _grid(t_eval: Any, n_out: Any, t_final: float) -> np.ndarray:
+    if t_eval is None:
+        count = _integer("n_out", n_out, 2, MAX_SAMPLES)
+        return np.linspace(0.0, t_final, count)
+    grid = np.asarray(t_eval, dtype=float).reshape(-1)
+    if grid.size > MAX_SAMPLES:
+        raise ConfigurationError(f"t_eval has {grid.size} times; at most {MAX_SAMPLES} allowed")
+    if not np.all(np.isfinite(grid)):
+        raise ConfigurationError("t_eval has non-finite entries")
+    if grid.size and (grid.min() < 0 or grid.max() > t_final):
+        raise ConfigurationError(
+            f"t_eval must lie in [0, t_final = {t_final:g}] s; got "
+            f"[{grid.min():g}, {grid.max():g}]"
+        )
+    if np.any(np.diff(grid) <= 0):
+        raise ConfigurationError("t_eval must be strictly increasing")
+    return grid
+
+
+def _schedule(ctrl: Any, setpoints: Iterable[Any], t_final: float) -> list[tuple[float, Any]]:
+    robot = ctrl.robot
+    n, m, s = robot.n, robot.m, robot.s
+    names = tuple(robot.coordinate_names)
+    schedule: list[tuple[float, np.ndarray]] = []
+    for i, item in enumerate(setpoints):
+        try:
+            ts, qs = item
+            ts = number(f"setpoints[{i}] time", ts, "[s]")
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(
+                f"setpoints[{i}] must be a pair (time [s], q_star), got {item!r}"
+            ) from exc
+        if not (math.isfinite(ts) and 0 < ts < t_final):
+            raise ConfigurationError(
+                f"setpoints[{i}] time {ts!r} s is not inside (0, t_final = {t_final:g}) s"
+            )
+        if schedule and ts <= schedule[-1][0]:
+            raise ConfigurationError(
+                f"setpoints[{i}] time {ts:g} s is not after setpoints[{i - 1}] time "
+                f"{schedule[-1][0]:g} s: set-point times must increase"
+            )
+        qs = np.asarray(qs, dtype=float).reshape(-1)
+        prev = schedule[-1][1] if schedule else np.asarray(ctrl.q_star, dtype=float)
+        if qs.shape == (m,):
+            qs = np.concatenate([prev[:s], qs])
+        qs = vector(qs, n, f"setpoints[{i}] q_star", names)
+        schedule.append((ts, qs))
+    if schedule and not callable(getattr(ctrl, "with_setpoint", None)):
+        raise ConfigurationError(
+            f"setpoints need a controller with with_setpoint(q_star) and state_jump(new, xi); "
+            f"{type(ctrl).__name__} has none"
+        )
+    return schedule
+
+
+def _controllers(ctrl: Any, schedule: list[tuple[float, Any]]) -> tuple[Any, ...]:
+    out = [ctrl]
+    for i, (ts, qs) in enumerate(schedule):
+        try:
+            out.append(out[-1].with_setpoint(qs))
+        except Exception as exc:
+            raise SimulationError(
+                f"setpoints[{i}] (t = {ts:g} s): q_star = {fmt(qs)} cannot be assigned: {exc}"
+            ) from exc
+    return tuple(out)
+
+
+def _with_form(ctrl: Any, form: Any) -> Any:
+    if form is None:
+        return ctrl
+    if form not in ("integrator", "static"):
+        raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
+    if getattr(ctrl, "form", None) == form:
+        return ctrl
+    if not callable(getattr(ctrl, "with_form", None)):
+        raise ConfigurationError(
+            f"form={form!r} needs a controller with with_form(form); "
+            f"{type(ctrl).__name__} has none"
+        )
+    return ctrl.with_form(form)
+
+
+def _initial_state(ctrl: Any, q0: np.ndarray, v0: np.ndarray, xi0: Any, z1_0: Any,
+                   z2_0: Any) -> np.ndarray:
+    k = int(ctrl.state_size)
+    if xi0 is not None:
+        if z1_0 is not None or z2_0 is not None:
+            raise ConfigurationError("give either xi0 or z1_0 / z2_0, not both")
+        return vector(np.atleast_1d(xi0) if k else np.asarray(xi0, float).reshape(-1), k, "xi0")
+    if z1_0 is None and z2_0 is None:
+        xi = ctrl.initial_state(q0, v0)
+    else:
+        parts = {name: val for name, val in (("z1", z1_0), ("z2", z2_0)) if val is not None}
+        try:
+            xi = ctrl.initial_state(q0, v0, **parts)
+        except TypeError as exc:
+            raise ConfigurationError(
+                f"z1_0 / z2_0 need a controller whose initial_state accepts z1=, z2= "
+                f"(PID-PBC); {type(ctrl).__name__} does not: pass xi0 instead ({exc})"
+            ) from exc
+    xi = np.asarray(xi, dtype=float).reshape(-1)
+    if xi.shape != (k,) or not np.all(np.isfinite(xi)):
+        raise ConfigurationError(
+            f"{type(ctrl).__name__}.initial_state returned {fmt(xi)}; expected {k} finite "
+            "numbers (state_size)"
+        )
+    return xi.copy()
+
+
+def _scalar_options(method: Any, rtol: Any, atol: Any, det_threshold: Any,
+                    max_state_norm: Any, max_steps: Any) -> dict[str, Any]:
+    if method not in METHODS:
+        raise ConfigurationError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
+    out: dict[str, Any] = {"method": method}
+    out["rtol"] = _positive("rtol", rtol)
+    out["atol"] = _positive("atol", atol)
+    thr = number("det_threshold", det_threshold)
+    if not (math.isfinite(thr) and 0 <= thr < 1):
+        raise ConfigurationError(f"det_threshold must be in [0, 1), got {det_threshold!r}")
+    out["det_threshold"] = thr
+    bound = number("max_state_norm", max_state_norm)
+    if not bound > 0:
+        raise ConfigurationError(f"max_state_norm must be > 0, got {max_state_norm!r}")
+    out["max_state_norm"] = bound
+    if max_steps is not None:
+        if isinstance(max_steps, (bool, np.bool_)) or not (
+            isinstance(max_steps, (int, np.integer, float)) and int(max_steps) == max_steps
+            and max_steps > 0
+        ):
+            raise ConfigurationError(
+                f"max_steps must be a positive integer or None, got {max_steps!r}"
+            )
+        max_steps = int(max_steps)
+    out["max_steps"] = max_steps
+    return out
+
+
+def _flag(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise ConfigurationError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def make_options(ctrl: Any, q0: Any, v0: Any, t_final: Any, setpoints: Any,
+                 kw: dict[str, Any]) -> Options:
+    """Validate the arguments of :func:`~pidpbc_pin.simulate` (``kw``: its keywords)."""
+    from .plant import plant_options
+
+    check_controller(ctrl)
+    ctrl = _with_form(ctrl, kw["form"])
+    robot = ctrl.robot
+    names = tuple(robot.coordinate_names)
+    q0 = vector(q0, robot.n, "q0", names)
+    v0 = np.zeros(robot.n) if v0 is None else vector(v0, robot.n, "v0", names)
+    tf, period, step = _time_options(t_final, kw["control_period"], kw["max_step"])
+    scalars = _scalar_options(kw["method"], kw["rtol"], kw["atol"], kw["det_threshold"],
+                              kw["max_state_norm"], kw["max_steps"])
+    progress = kw["progress"]
+    if progress is not None and not callable(progress):
+        raise ConfigurationError(
+            f"progress must be callable as progress(t, t_final) or None, got {progress!r}"
+        )
+    engine = kw["engine"]
+    if engine not in ENGINE_NAMES:
+        raise ConfigurationError(
+            f"engine must be one of {', '.join(map(repr, ENGINE_NAMES))}, got {engine!r}"
+        )
+    schedule = _schedule(ctrl, setpoints, tf)
+    grid = _grid(kw["t_eval"], kw["n_out"], tf)
+    xi0 = _initial_state(ctrl, q0, v0, kw["xi0"], kw["z1_0"], kw["z2_0"])
+    controllers = _controllers(ctrl, schedule)
+    plant = plant_options(robot, kw, period)
+    return Options(
+        ctrl=ctrl, controllers=controllers,
+        bounds=(0.0, *(ts for ts, _ in schedule), tf), q0=q0, v0=v0, xi0=xi0, t_final=tf,
+        grid=grid, period=period, max_step=step, progress=progress,
+        record_dissipation=_flag("record_dissipation", kw["record_dissipation"]),
+        engine=engine, **scalars, **plant,
+    )

@@ -1,0 +1,487 @@
+"""The result of a closed-loop run: :class:`Trajectory`, the signals sampled at times ``t``.
+
+The arrays every controller gives (t, q, v, qdd, tau, xi, q_star) are filled when the run
+ends; the signals of the PID-PBC (z1, z2, u, y_d, K, det_K, H_d, U) come from the
+controller's optional ``diagnostics`` member (see :mod:`pidpbc_pin.simulation.protocol`) and
+are ``None`` for a controller without one. They are evaluated on first access of any of them
+(one vectorised pass over the samples), so a run whose diagnostics are never read does not
+pay for them; pickling or saving a trajectory evaluates them first.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError
+
+__all__ = ["DIAGNOSTICS", "STATUSES", "LimitReport", "Trajectory"]
+
+#: Possible values of :attr:`Trajectory.status`.
+STATUSES = ("success", "singular_gain", "diverged", "nan", "integration_failed")
+
+#: Fields filled from the controller's ``diagnostics`` member (``None`` without one).
+DIAGNOSTICS = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
+
+
+@dataclass(frozen=True)
+class LimitReport:
+    """How a signal of the run compares with its limits (torque or velocity).
+
+    Attributes:
+        limits: the limit of each column [N], [N m], [m/s] or [rad/s] (``inf``: none).
+        count: samples (continuous run) or controller ticks (sampled data) at which some
+            column exceeded its limit; for torques, the commanded torque (then clipped).
+        peak_ratio: largest ``|signal| / limit`` per column over the run (0 where the limit
+            is ``inf``); above 1 the limit was exceeded.
+        over: number of such events per column.
+        unit: ``"samples"`` or ``"ticks"``: what :attr:`count` counts.
+    """
+
+    limits: np.ndarray
+    count: int
+    peak_ratio: np.ndarray
+    over: np.ndarray
+    unit: str = "samples"
+
+    @property
+    def exceeded(self) -> bool:
+        """Some column went beyond its limit at least once."""
+        return self.count > 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary."""
+        return {
+            "limits": [float(x) for x in self.limits],
+            "count": int(self.count),
+            "peak_ratio": [float(x) for x in self.peak_ratio],
+            "over": [int(x) for x in self.over],
+            "unit": self.unit,
+        }
+
+
+def limit_report(signal: np.ndarray, limits: np.ndarray, unit: str) -> LimitReport:
+    """:class:`LimitReport` of ``signal`` (N, k) against ``limits`` (k,); rows are events."""
+    signal = np.abs(np.asarray(signal, dtype=float)).reshape(len(signal), -1)
+    limits = np.asarray(limits, dtype=float)
+    finite = np.isfinite(limits)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(finite, signal / np.where(finite, limits, 1.0), 0.0)
+    over_rows = ratio > 1.0
+    peak = ratio.max(axis=0) if len(ratio) else np.zeros(limits.shape)
+    return LimitReport(limits.copy(), int(np.any(over_rows, axis=1).sum()), peak,
+                       over_rows.sum(axis=0), unit)
+
+
+@dataclass(repr=False, eq=False)
+class Trajectory:
+    """Result of :func:`simulate`: the closed-loop signals sampled at the times ``t``.
+
+    Every array has one row per sample. At a set-point change the trajectory holds **two**
+    samples at the same instant: the left limit (old set point, :math:`z_1` before its jump)
+    and the right limit (new set point, :math:`z_1` after the jump); :meth:`segments` splits
+    there. ``q``, ``v`` are continuous across the change; ``z1``, ``tau``, ``u``, ``H_d``,
+    ``U`` and ``q_star`` jump.
+
+    Attributes:
+        t: sample times (N,) [s], non-decreasing.
+        q: configuration (N, n) [m] or [rad], order ``coordinate_names``.
+        v: velocity :math:`\\dot q` (N, n) [m/s] or [rad/s].
+        qdd: acceleration :math:`\\ddot q` (N, n), from ``pin.aba`` with the applied tau.
+        tau: actuated forces applied (N, m) [N] or [N m] (held values with a
+            ``control_period``).
+        u: the paper's input :math:`u = \\tau - \\nabla V_a(q_a)` (eq. utau), or
+            :math:`u = \\tau` for the variant without cancellation (Prop. 4) (N, m).
+        z1: PID integrator state (N, m) (eq. pidcon1).
+        z2: filter state of eq. appdif (N, m), ``None`` for the exact derivative.
+        y_d: the controller's output :math:`y_d = k_a \\dot q_a + (k_a - k_u)
+            m_{aa}^{-1} m_{au} \\dot q_u` (eq. yd1) (N, m).
+        K: nonlinear gain :math:`K(q_u)` of eq. bark0 (N, m, m).
+        det_K: :math:`\\det K(q_u)` (N,).
+        H_d: Lyapunov function :math:`H_d(q, \\dot q)` of the set point in force (eq. tilhd).
+        U: storage function :math:`U(q, \\dot q, z_1)` of eq. u; along the continuous closed
+            loop :math:`\\dot U = -|y_d|^2_{K_P}` (eq. dotu).
+        q_star: set point in force at each sample (N, n).
+        dissipation: :math:`\\int_0^t |y_d|^2_{K_P}\\, ds` integrated as an extra state
+            (N,), when ``simulate(..., record_dissipation=True)``; else ``None``.
+        status: one of :data:`STATUSES`.
+        message: human-readable outcome, naming the time and state of any stop.
+        coordinate_names: joint name of each column of q.
+        robot_name: name of the robot.
+        setpoint_times: instants [s] of the set-point changes applied.
+        control_period: sampling period [s] of the sampled-data controller, or ``None``.
+        form: ``"integrator"`` or ``"static"`` (see :func:`simulate`).
+        nfev: number of evaluations of the closed-loop vector field.
+        wall_time: wall-clock time of the integration [s].
+        controller: the controller of the first set point (``None`` after :meth:`load_npz`).
+        xi: the controller state :math:`\\xi` of the protocol (N, ``state_size``), as held
+            by the controller at each sample.
+        tau_command: the torque the controller asked for (N, m), when ``torque_limits``
+            clip it (``tau`` is then the applied torque); else ``None``.
+        disturbance: the matched disturbance torque added to tau (N, m) [N] or [N m], or
+            ``None``.
+        torque_saturation: :class:`LimitReport` of the commanded torque against
+            ``torque_limits`` (count of saturated samples or ticks, peak ratio), or ``None``.
+        velocity_limit: :class:`LimitReport` of :math:`|\\dot q|` against the plant's URDF
+            velocity limits (reported, never enforced), or ``None`` when it has none.
+        plant_name: name of the robot that moved (``robot_name`` is the controller's model).
+        engine: the physics engine that moved it (``"pinocchio"``).
+
+    The PID-PBC fields (``u``, ``z1``, ``z2``, ``y_d``, ``K``, ``det_K``, ``H_d``, ``U``) are
+    ``None`` for a controller without a ``diagnostics`` member.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    u: np.ndarray | None
+    z1: np.ndarray | None
+    z2: np.ndarray | None
+    y_d: np.ndarray | None
+    K: np.ndarray | None
+    det_K: np.ndarray | None
+    H_d: np.ndarray | None
+    U: np.ndarray | None
+    q_star: np.ndarray
+    dissipation: np.ndarray | None = None
+    status: str = "success"
+    message: str = ""
+    coordinate_names: tuple[str, ...] = ()
+    robot_name: str = ""
+    setpoint_times: tuple[float, ...] = ()
+    control_period: float | None = None
+    form: str = "integrator"
+    nfev: int = 0
+    wall_time: float = float("nan")
+    controller: Any = field(default=None, compare=False)
+    xi: np.ndarray | None = None
+    tau_command: np.ndarray | None = None
+    disturbance: np.ndarray | None = None
+    torque_saturation: LimitReport | None = None
+    velocity_limit: LimitReport | None = None
+    plant_name: str = ""
+    engine: str = "pinocchio"
+    _deferred: Callable[[], dict[str, Any]] | None = field(default=None, compare=False)
+
+    _ARRAYS = ("t", "q", "v", "qdd", "tau", "u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U",
+               "q_star", "dissipation", "xi", "tau_command", "disturbance")
+    _META = ("status", "message", "coordinate_names", "robot_name", "setpoint_times",
+             "control_period", "form", "nfev", "wall_time", "controller", "torque_saturation",
+             "velocity_limit", "plant_name", "engine")
+
+    # ------------------------------------------------------------------ lazy diagnostics
+    def __post_init__(self) -> None:
+        if self._deferred is not None:
+            for name in DIAGNOSTICS:  # read through __getattr__ until evaluated
+                self.__dict__.pop(name, None)
+
+    def __getattr__(self, name: str) -> Any:
+        # only called when normal lookup fails: a deferred diagnostic not yet evaluated
+        d = object.__getattribute__(self, "__dict__")
+        if name in DIAGNOSTICS and d.get("_deferred") is not None:
+            self._evaluate_diagnostics()
+            return d[name]
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _evaluate_diagnostics(self) -> None:
+        d = self.__dict__
+        thunk, d["_deferred"] = d["_deferred"], None
+        values = thunk()
+        for name in DIAGNOSTICS:
+            d[name] = values.get(name)
+
+    @property
+    def diagnostics_pending(self) -> bool:
+        """True while the controller's diagnostics have not been evaluated yet."""
+        return self.__dict__.get("_deferred") is not None
+
+    def __getstate__(self) -> dict[str, Any]:
+        if self.diagnostics_pending:
+            self._evaluate_diagnostics()
+        return dict(self.__dict__)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+    def _meta(self) -> dict[str, Any]:
+        return {name: getattr(self, name) for name in self._META}
+
+    # ------------------------------------------------------------------ basics
+    @property
+    def success(self) -> bool:
+        """True when the run reached ``t_final`` without a stop event."""
+        return self.status == "success"
+
+    @property
+    def qdot(self) -> np.ndarray:
+        """Alias of :attr:`v`, :math:`\\dot q` (N, n)."""
+        return self.v
+
+    @property
+    def t_end(self) -> float:
+        """Last sample time [s]: ``t_final`` on success, the stop time otherwise."""
+        return float(self.t[-1])
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated time over wall-clock time of the integration (> 1: faster than real time)."""
+        return self.t_end / self.wall_time if self.wall_time > 0 else float("inf")
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    def __repr__(self) -> str:
+        return (
+            f"Trajectory({self.robot_name!r}, status={self.status!r}, N={len(self)}, "
+            f"t=[{self.t[0]:.4g}, {self.t[-1]:.4g}] s, coordinates={list(self.coordinate_names)})"
+        )
+
+    def _index(self, coordinates: Iterable[str | int] | str | int | None) -> list[int]:
+        n = self.q.shape[1]
+        if coordinates is None:
+            return list(range(n))
+        if isinstance(coordinates, (str, int, np.integer)):
+            coordinates = [coordinates]
+        out = []
+        for c in coordinates:
+            if isinstance(c, (int, np.integer)):
+                if not -n <= int(c) < n:
+                    raise ConfigurationError(f"coordinate index {c} out of range for n = {n}")
+                out.append(int(c) % n)
+            elif c in self.coordinate_names:
+                out.append(self.coordinate_names.index(c))
+            else:
+                raise ConfigurationError(
+                    f"unknown coordinate {c!r}; coordinates are {list(self.coordinate_names)}"
+                )
+        return out
+
+    # ------------------------------------------------------------------ analysis
+    def final_error(self) -> np.ndarray:
+        """Regulation error at the last sample, :math:`q(t_{end}) - q^\\star(t_{end})` (n,)."""
+        return self.q[-1] - self.q_star[-1]
+
+    def settling_time(
+        self,
+        band: float = 0.02,
+        coordinates: Iterable[str | int] | str | int | None = None,
+        absolute: float | Sequence[float] | None = None,
+        reference: str = "initial",
+    ) -> float:
+        """Time after which every chosen coordinate stays within a band of its final set point.
+
+        With :math:`e_i(t) = q_i(t) - q^\\star_i(t_{end})` the error with respect to the
+        **final** set point, coordinate i is inside when :math:`|e_i(t)| \\le b_i`, where
+
+        - ``absolute=None``: :math:`b_i = \\text{band}\\cdot|e_i(t_0)|`, relative to the
+          initial error (``reference="initial"``), or to the largest error
+          :math:`\\max_t |e_i(t)|` (``reference="peak"``; use it for a coordinate that
+          starts near its set point and is then excited, e.g. the pendulum of a
+          cart-pendulum after a cart set-point change). A coordinate whose initial error is
+          exactly 0 uses its largest error also with ``reference="initial"`` (a band of
+          zero width would never be entered);
+        - ``absolute=b`` (a number [m]/[rad], or one per chosen coordinate): :math:`b_i = b`.
+
+        The crossing of the band between two samples is located by linear interpolation.
+
+        Returns:
+            :math:`t_s - t_0` [s], measured from the first sample (use :meth:`segments` to
+            measure from a set-point change); ``0.0`` if the coordinates never leave the
+            band; ``inf`` if the last sample is outside the band (never settles); ``nan``
+            if the trajectory has fewer than two samples.
+        """
+        if len(self) < 2:
+            return float("nan")
+        idx = self._index(coordinates)
+        e = np.abs(self.q[:, idx] - self.q_star[-1, idx])
+        if absolute is not None:
+            b = np.broadcast_to(np.asarray(absolute, dtype=float), (len(idx),)).copy()
+            if np.any(b <= 0) or not np.all(np.isfinite(b)):
+                raise ConfigurationError(f"absolute band must be finite and > 0, got {absolute!r}")
+        else:
+            if not (math.isfinite(band) and band > 0):
+                raise ConfigurationError(f"band must be finite and > 0, got {band!r}")
+            if reference == "initial":
+                ref = np.where(e[0] > 0, e[0], e.max(axis=0))
+            elif reference == "peak":
+                ref = e.max(axis=0)
+            else:
+                raise ConfigurationError(
+                    f"reference must be 'initial' or 'peak', got {reference!r}"
+                )
+            b = band * ref
+        t = self.t
+        t_s = t[0]
+        for j in range(len(idx)):
+            outside = np.flatnonzero(e[:, j] > b[j])
+            if outside.size == 0:
+                continue
+            k = int(outside[-1])
+            if k == len(t) - 1:
+                return float("inf")
+            e0, e1 = e[k, j], e[k + 1, j]
+            frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 else 1.0
+            t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
+        return float(t_s - t[0])
+
+    def segments(self) -> list[Trajectory]:
+        """Split at the set-point changes: one :class:`Trajectory` per constant set point.
+
+        Each keeps absolute times; its first sample is the right limit at the change.
+        """
+        cuts = [0] + [int(i) + 1 for i in np.flatnonzero(np.diff(self.t) == 0.0)] + [len(self)]
+        return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
+
+    def _slice(self, sl: slice) -> Trajectory:
+        kw = {}
+        for name in self._ARRAYS:
+            arr = getattr(self, name)
+            kw[name] = None if arr is None else arr[sl]
+        t = kw["t"]
+        inside = tuple(ts for ts in self.setpoint_times if t[0] < ts <= t[-1])
+        meta = self._meta()
+        meta["setpoint_times"] = inside
+        return Trajectory(**kw, **meta)
+
+    def sample(self, t: float | Sequence[float] | np.ndarray) -> Trajectory:
+        """The trajectory interpolated at times ``t`` [s] (scalar or array within the run).
+
+        q and v use cubic Hermite interpolation with their recorded derivatives (v and qdd),
+        the other signals linear interpolation, within each constant-set-point segment
+        (right-continuous at a set-point change). ``q_star`` is the set point in force.
+        """
+        from scipy.interpolate import CubicHermiteSpline
+
+        tq = np.atleast_1d(np.asarray(t, dtype=float))
+        if tq.ndim != 1 or not np.all(np.isfinite(tq)):
+            raise ConfigurationError(f"t must be finite times, got shape {tq.shape}")
+        if tq.size and (tq.min() < self.t[0] or tq.max() > self.t[-1]):
+            raise ConfigurationError(
+                f"sample times must lie in [{self.t[0]:.6g}, {self.t[-1]:.6g}] s; got "
+                f"[{tq.min():.6g}, {tq.max():.6g}]"
+            )
+        segs = self.segments()
+        starts = np.array([s.t[0] for s in segs])
+        which = np.clip(np.searchsorted(starts, tq, side="right") - 1, 0, len(segs) - 1)
+        out: dict[str, np.ndarray | None] = {}
+        for name in self._ARRAYS:
+            arr = getattr(self, name)
+            out[name] = None if arr is None else np.empty((tq.size,) + arr.shape[1:])
+        out["t"] = tq.copy()
+        for k, seg in enumerate(segs):
+            mask = which == k
+            if not np.any(mask):
+                continue
+            ts = seg.t
+            x = tq[mask]
+            for name in self._ARRAYS:
+                if name == "t" or getattr(seg, name) is None:
+                    continue
+                arr = getattr(seg, name)
+                dst = out[name]
+                assert dst is not None
+                if len(ts) == 1:
+                    dst[mask] = arr[0]
+                elif name == "q_star":
+                    dst[mask] = arr[np.clip(np.searchsorted(ts, x, side="right") - 1, 0, None)]
+                elif name in ("q", "v"):
+                    deriv = seg.v if name == "q" else seg.qdd
+                    dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(x)
+                else:
+                    flat = arr.reshape(len(ts), -1)
+                    cols = [np.interp(x, ts, flat[:, i]) for i in range(flat.shape[1])]
+                    dst[mask] = np.stack(cols, axis=-1).reshape((x.size,) + arr.shape[1:])
+        return Trajectory(**out, **self._meta())  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------ files
+    def save_npz(self, path: str | os.PathLike[str]) -> None:
+        """Write every array and the metadata to a compressed ``.npz`` file."""
+        arrays = {n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None}
+        meta = {
+            "status": np.array(self.status),
+            "message": np.array(self.message),
+            "coordinate_names": np.array(self.coordinate_names, dtype=str),
+            "robot_name": np.array(self.robot_name),
+            "setpoint_times": np.array(self.setpoint_times, dtype=float),
+            "control_period": np.array(
+                np.nan if self.control_period is None else self.control_period
+            ),
+            "form": np.array(self.form),
+            "nfev": np.array(self.nfev),
+            "wall_time": np.array(self.wall_time),
+            "plant_name": np.array(self.plant_name),
+            "engine": np.array(self.engine),
+        }
+        np.savez_compressed(path, **arrays, **meta)
+
+    @classmethod
+    def load_npz(cls, path: str | os.PathLike[str]) -> Trajectory:
+        """Read a file written by :meth:`save_npz` (the controller is not stored: ``None``)."""
+        with np.load(path, allow_pickle=False) as f:
+            kw: dict[str, Any] = {n: (f[n] if n in f else None) for n in cls._ARRAYS}
+            cp = float(f["control_period"])
+            return cls(
+                **kw,
+                status=str(f["status"]),
+                message=str(f["message"]),
+                coordinate_names=tuple(str(c) for c in f["coordinate_names"]),
+                robot_name=str(f["robot_name"]),
+                setpoint_times=tuple(float(x) for x in f["setpoint_times"]),
+                control_period=None if math.isnan(cp) else cp,
+                form=str(f["form"]),
+                nfev=int(f["nfev"]),
+                wall_time=float(f["wall_time"]),
+                controller=None,
+                plant_name=str(f["plant_name"]) if "plant_name" in f else "",
+                engine=str(f["engine"]) if "engine" in f else "pinocchio",
+            )
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Flat named columns (the layout of :meth:`to_csv`)."""
+        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q.shape[1]))
+        act = names[len(names) - self.tau.shape[1]:]
+        cols: dict[str, np.ndarray] = {"t": self.t}
+        for key, arr, labels in (
+            ("q", self.q, names), ("v", self.v, names), ("qdd", self.qdd, names),
+            ("q_star", self.q_star, names), ("tau", self.tau, act), ("u", self.u, act),
+            ("z1", self.z1, act), ("z2", self.z2, act), ("y_d", self.y_d, act),
+            ("tau_command", self.tau_command, act), ("disturbance", self.disturbance, act),
+        ):
+            if arr is None:
+                continue
+            for i, lab in enumerate(labels):
+                cols[f"{key}[{lab}]"] = arr[:, i]
+        if self.K is not None:
+            m = self.K.shape[1]
+            for i in range(m):
+                for j in range(m):
+                    cols[f"K[{i},{j}]"] = self.K[:, i, j]
+        for key in ("det_K", "H_d", "U", "dissipation"):
+            arr = getattr(self, key)
+            if arr is not None:
+                cols[key] = arr
+        if self.xi is not None:
+            for i in range(self.xi.shape[1]):
+                cols[f"xi[{i}]"] = self.xi[:, i]
+        return cols
+
+    def to_csv(self, path: str | os.PathLike[str]) -> None:
+        """Write the samples as CSV, one row per sample, header ``t, q[joint], ...``.
+
+        Values are written with 17 significant digits (float64 round trip).
+        """
+        cols = self.columns()
+        with open(path, "w", newline="", encoding="utf-8") as f:
+            w = csv.writer(f)
+            w.writerow(cols)
+            data = np.column_stack(list(cols.values()))
+            for row in data:
+                w.writerow([repr(float(x)) for x in row])
