@@ -96,8 +96,11 @@ def number(name: str, value: Any, unit: str = "") -> float:
 
 def vector(x: Any, size: int, what: str, names: Sequence[str] | None = None) -> np.ndarray:
     """A finite float64 vector of length ``size`` (a copy), else ConfigurationError."""
-    if isinstance(x, (str, bytes)) or (
-        np.ndim(x) > 0 and any(isinstance(e, (bool, np.bool_)) for e in np.ravel(x).tolist())
+    items = list(x) if isinstance(x, (list, tuple)) else []
+    if (
+        isinstance(x, (str, bytes))
+        or any(isinstance(e, (bool, np.bool_, str, bytes)) for e in items)
+        or (isinstance(x, np.ndarray) and x.dtype.kind not in "fiu")
     ):
         raise ConfigurationError(f"{what} must be {size} numbers, got {x!r}")
     try:

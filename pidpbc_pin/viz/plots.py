@@ -336,8 +336,14 @@ def _gain_series(traj: Any, m: int) -> tuple[np.ndarray, str]:
     return np.asarray(det, dtype=float).reshape(-1), r"$\det K(q_u)$"
 
 
+def _has_gain(traj: Any) -> bool:
+    return getattr(traj, "K", None) is not None or getattr(traj, "det_K", None) is not None
+
+
 def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -> list[Any]:
-    axes = fig.subplots(layout.m + 1, 1, sharex=True, squeeze=False)[:, 0]
+    # A controller other than the PID-PBC records no u and no K: tau alone is drawn.
+    gain = any(_has_gain(it.traj) for it in items)
+    axes = fig.subplots(layout.m + int(gain), 1, sharex=True, squeeze=False)[:, 0]
     for j in range(layout.m):
         ax = axes[j]
         i = layout.s + j
@@ -346,7 +352,12 @@ def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -
             t = np.asarray(it.traj.t, dtype=float)
             u = _array(it.traj, "u", 2)
             if u is None:
-                raise ConfigurationError("the trajectory has no input u")
+                u = _array(it.traj, "tau", 2)
+                if u is None:
+                    raise ConfigurationError("the trajectory has neither u nor tau")
+                ax.plot(t, u[:, j], color=it.color, label=it.label or rf"$\tau{sub}$",
+                        gid=f"tau[{j}]")
+                continue
             ax.plot(t, u[:, j], color=it.color, label=it.label or f"$u{sub}$", gid=f"u[{j}]")
             tau = _array(it.traj, "tau", 2)
             if show_tau and tau is not None:
@@ -361,9 +372,14 @@ def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -
         ax.set_ylabel(f"$u{sub}$ {layout.names[i]} {_force_unit(layout, i)}".rstrip())
         if show_tau:
             ax.legend(fontsize="small")
+    if not gain:
+        axes[0].set_title("input")
+        return list(axes)
     ax = axes[-1]
     ylabel = "$K(q_u)$"
     for it in items:
+        if not _has_gain(it.traj):
+            continue
         series, ylabel = _gain_series(it.traj, layout.m)
         ax.plot(
             np.asarray(it.traj.t, dtype=float),
