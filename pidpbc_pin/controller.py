@@ -945,7 +945,8 @@ class PIDPBC:
     def linearize(self) -> Any:
         """Tangent linearisation of the closed loop at (q*, 0, z1*[, 0]) (analytical).
 
-        State (q, qdot, z1), plus z2 with the filtered derivative; both variants. See
+        State (q, qdot, z1), plus z2 with the filtered derivative; both variants, whatever
+        the simulation :attr:`form` (``.reduced()`` is the static form). See
         :func:`pidpbc_pin.analysis.linearize.closed_loop_linearization` for the derivation
         from Pinocchio's ABA and gravity derivatives. Returns a
         :class:`~pidpbc_pin.analysis.linearize.Linearization`.

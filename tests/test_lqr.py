@@ -227,3 +227,79 @@ def test_unweighted_imaginary_axis_mode():
 def test_docstring_examples_run():
     result = doctest.testmod(lqrmod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0, result
+
+
+# ---------------------------------------------------------------------------- engine and viz
+@pytest.fixture(scope="module")
+def incline_run():
+    robot = pp.load_model("cart_pendulum_incline")
+    lqr = pp.LQR(robot, np.zeros(2))
+    traj = pp.simulate(
+        lqr, np.array([0.1, -0.2]), t_final=10.0, n_out=401, setpoints=[(5.0, [0.0, -0.3])]
+    )
+    return lqr, traj
+
+
+def test_simulate_runs_the_lqr_like_solve_ivp(incline_run):
+    """pp.simulate takes the LQR through the protocol; its run equals a bare solve_ivp of the
+    same closed loop, and the set-point change re-solves the CARE at the new q*."""
+    lqr, traj = incline_run
+    assert traj.success, traj.message
+    assert traj.z1 is None and traj.H_d is None and traj.xi.shape == (len(traj.t), 0)
+    first, second = traj.segments()
+    ref = _run(lqr, np.array([0.1, -0.2]), 5.0)
+    np.testing.assert_allclose(first.q[-1], ref.y[:2, -1], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(first.tau[-1], lqr.torque(first.q[-1], first.v[-1]), atol=1e-9)
+    new = lqr.with_setpoint([0.0, -0.3])
+    np.testing.assert_allclose(second.tau[-1], new.torque(second.q[-1], second.v[-1]), atol=1e-9)
+    np.testing.assert_allclose(second.q_star[-1], [0.0, -0.3])
+    # 5 s after the 0.3 m step at the decay rate 1.27 1/s: e^-6.4 x 0.3 m = 5e-4 m
+    assert np.abs(traj.final_error()).max() <= 5e-3, traj.final_error()
+
+
+def test_plots_of_an_lqr_run(incline_run):
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg", force=True)
+    from pidpbc_pin.viz import plots
+
+    lqr, traj = incline_run
+    fig = plots.plot_input(traj)
+    assert len(fig.axes) == 1 and "tau" in fig.axes[0].get_ylabel()  # no K(q_u) panel
+    fig = plots.plot_lyapunov(traj)
+    ax = fig.axes[0]
+    (line,) = [ln for ln in ax.get_lines() if ln.get_gid() == "V"]
+    new = lqr.with_setpoint([0.0, -0.3])
+    first, second = traj.segments()
+    expected = [lqr.lyapunov(q, v) for q, v in zip(first.q, first.v, strict=True)] + [
+        new.lyapunov(q, v) for q, v in zip(second.q, second.v, strict=True)
+    ]
+    np.testing.assert_allclose(line.get_ydata(), expected, rtol=1e-12, atol=1e-15)
+    assert not [ln for ln in ax.get_lines() if ln.get_gid() == "V:increase"]
+    assert "V" in ax.get_ylabel()
+    assert len(plots.plot_trajectory(traj).axes) == 2 + 2 + 1 + 1
+    plots.plot_sweep([traj, traj], ["a", "b"])
+
+
+def test_meshcat_page_of_an_lqr_run(incline_run):
+    """The self-contained meshcat page animates every visual of the robot over the run."""
+    import base64
+    import math
+    import re
+
+    umsgpack = pytest.importorskip("umsgpack")
+    from pidpbc_pin.viz import meshcat as vm
+
+    lqr, traj = incline_run
+    fps = 10.0
+    html = vm.static_html(traj, fps=fps)
+    assert vm.external_urls(html) == [] and "<script src" not in html
+    found = re.findall(r'pidpbcCommand\("([A-Za-z0-9+/=]*)"\)', html)
+    commands = [umsgpack.unpackb(base64.b64decode(b)) for b in found]
+    (anim,) = [c for c in commands if c["type"] == "set_animation"]
+    paths = {a["path"] for a in anim["animations"]}
+    geoms = lqr.robot.visual_model.geometryObjects
+    assert paths == {f"/meshcat/pinocchio/visuals/{g.name}" for g in geoms}
+    frames = int(math.floor(traj.t[-1] * fps + 1e-9)) + 1
+    for a in anim["animations"]:
+        keys = {tr["name"]: tr for tr in a["clip"]["tracks"]}[".position"]["keys"]
+        assert len(keys) == frames

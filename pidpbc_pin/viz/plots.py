@@ -369,7 +369,9 @@ def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -
                     label=rf"$\tau{sub}$" + (f" {it.label}" if it.label else ""),
                     gid=f"tau[{j}]",
                 )
-        ax.set_ylabel(f"$u{sub}$ {layout.names[i]} {_force_unit(layout, i)}".rstrip())
+        no_u = all(_array(it.traj, "u", 2) is None for it in items)
+        sym = rf"$\tau{sub}$" if no_u else f"$u{sub}$"
+        ax.set_ylabel(f"{sym} {layout.names[i]} {_force_unit(layout, i)}".rstrip())
         if show_tau:
             ax.legend(fontsize="small")
     if not gain:
@@ -422,18 +424,49 @@ def _rises(t: np.ndarray, x: np.ndarray, switches: np.ndarray, rtol: float, atol
     return _Rise(rising, float(dx[k]), float(t[k + 1]), tol)
 
 
+def _controller_lyapunov(traj: Any) -> np.ndarray | None:
+    """V(q, qdot) of the set point in force at each sample, from the controller's own
+    ``lyapunov(q, v)`` (e.g. the LQR's quadratic one), for a trajectory without H_d and U;
+    ``None`` when the controller has none."""
+    ctrl = getattr(traj, "controller", None)
+    if getattr(ctrl, "lyapunov", None) is None or getattr(traj, "q_star", None) is None:
+        return None
+    q, v, q_star = (np.asarray(getattr(traj, f), dtype=float) for f in ("q", "v", "q_star"))
+    out = np.empty(len(q))
+    current = ctrl
+    for k in range(len(q)):
+        if not np.array_equal(q_star[k], current.q_star):
+            current = ctrl.with_setpoint(q_star[k])
+        out[k] = current.lyapunov(q[k], v[k])
+    return out
+
+
+def _lyapunov_series(traj: Any) -> list[tuple[str, np.ndarray, str, str]]:
+    """(field, values, line style, symbol) of the Lyapunov-type signals of a trajectory:
+    H_d and U of the PID-PBC, else V of the controller's ``lyapunov``."""
+    out = []
+    for field, style, symbol in (("H_d", "-", "$H_d$"), ("U", "--", "$U$")):
+        x = _array(traj, field, 1)
+        if x is not None:
+            out.append((field, x, style, symbol))
+    if not out:
+        x = _controller_lyapunov(traj)
+        if x is not None:
+            out.append(("V", x, "-", "$V$"))
+    return out
+
+
 def _draw_lyapunov(
     fig: Any, items: list[_Item], rtol: float, atol: float, annotate: bool = True
 ) -> list[Any]:
     ax = fig.subplots(1, 1)
     notes = []
+    only_v = True
     for it in items:
         t = np.asarray(it.traj.t, dtype=float)
         switches = _switch_indices(it.traj)
-        for field, style, symbol in (("H_d", "-", "$H_d$"), ("U", "--", "$U$")):
-            x = _array(it.traj, field, 1)
-            if x is None:
-                continue
+        for field, x, style, symbol in _lyapunov_series(it.traj):
+            only_v = only_v and field == "V"
             label = symbol if it.label is None else f"{symbol} {it.label}"
             (line,) = ax.plot(t, x, linestyle=style, color=it.color, label=label, gid=field)
             rise = _rises(t, x, switches, rtol, atol)
@@ -473,8 +506,12 @@ def _draw_lyapunov(
             bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"},
             gid="lyapunov-check",
         )
-    ax.set_ylabel("$H_d$, $U$ [J]")
-    ax.set_title(r"Lyapunov function: $\dot H_d = -\|y_d\|^2_{K_P} \leq 0$")
+    if only_v:  # a controller other than the PID-PBC, e.g. the LQR's (x - x*)^T P (x - x*)
+        ax.set_ylabel("$V$")
+        ax.set_title(r"Lyapunov function of the controller, $V$")
+    else:
+        ax.set_ylabel("$H_d$, $U$ [J]")
+        ax.set_title(r"Lyapunov function: $\dot H_d = -\|y_d\|^2_{K_P} \leq 0$")
     if len(items) == 1:
         ax.legend(loc="best", fontsize="small")
     return [ax]
@@ -560,6 +597,9 @@ def plot_lyapunov(
 ) -> Any:
     """H_d(t) and U(t) [J], which the theory says never increase (eq. dotu, uequhd).
 
+    For a controller without them (e.g. :class:`~pidpbc_pin.LQR`), V(t) of its own
+    ``lyapunov(q, v)`` at the set point in force, checked the same way.
+
     Steps where either increases by more than ``atol + rtol * max|H|`` are marked with red
     crosses and reported in a red annotation; otherwise a green one states the largest rise
     found. Set-point switches (where q* and so H_d change) are drawn as dotted vertical lines
@@ -574,8 +614,10 @@ def plot_lyapunov(
             from a file); revolute coordinates are then in [rad], prismatic in [m].
     """
     items, _ = _items([traj], None, robot)
-    if _array(traj, "H_d", 1) is None and _array(traj, "U", 1) is None:
-        raise ConfigurationError("the trajectory has neither H_d nor U")
+    if not _lyapunov_series(traj):
+        raise ConfigurationError(
+            "the trajectory has neither H_d nor U, and its controller no lyapunov(q, v)"
+        )
     fig = _figure(7.0, 3.6)
     axes = _draw_lyapunov(fig, items, rtol, atol)
     _finish(axes, items, title, fig)
@@ -603,7 +645,7 @@ def plot_trajectory(
     """
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
-    has_lyap = lyapunov and (_array(traj, "H_d", 1) is not None or _array(traj, "U", 1) is not None)
+    has_lyap = lyapunov and bool(_lyapunov_series(traj))
     ncol = 4 if has_lyap else 3
     rows = max(layout.n, layout.m + 1)
     fig = _figure(4.2 * ncol, 1.0 + 1.7 * rows)
