@@ -257,7 +257,7 @@ def linearize(robot: Robot, q_star: Any, tau_star: Any = None) -> Linearization:
     """
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
-    n, s, m = robot.n, robot.s, robot.m
+    s, m = robot.s, robot.m
     q = robot._check_vector(q_star, "q_star").copy()
     grad = robot.potential_gradient(q)
     tol = EQUILIBRIUM_TOLERANCE * gradient_scale(robot)
@@ -279,12 +279,18 @@ def linearize(robot: Robot, q_star: Any, tau_star: Any = None) -> Linearization:
                 f"tau_star = {np.array2string(given, precision=6)} does not hold q* at rest: "
                 f"the equilibrium torque is grad V_a(q*) = {np.array2string(tau_eq, precision=6)}"
             )
+    return _plant_linearization(robot, q, tau_eq)
+
+
+def _plant_linearization(robot: Robot, q: np.ndarray, tau_eq: np.ndarray) -> Linearization:
+    """The plant's A, B at (q, 0, tau_eq), the equilibrium already checked."""
+    n, s = robot.n, robot.s
     dq, dv, Minv = plant_derivatives(robot, q, np.zeros(n), tau_eq)
     A = np.zeros((2 * n, 2 * n))
     A[:n, n:] = np.eye(n)
     A[n:, :n] = dq
     A[n:, n:] = dv
-    B = np.zeros((2 * n, m))
+    B = np.zeros((2 * n, robot.m))
     B[n:] = Minv[:, s:]
     return Linearization(
         A,
@@ -393,7 +399,9 @@ def closed_loop_linearization(ctrl: Any) -> Linearization:
     """
     robot = ctrl.robot
     n, s, m = robot.n, robot.s, robot.m
-    plant = linearize(robot, ctrl.q_star)
+    # q* was checked by the controller (eq. nabvu1); tau* = grad V_a(q*) holds it at rest
+    q_star = np.array(ctrl.q_star, dtype=float)
+    plant = _plant_linearization(robot, q_star, robot.potential_gradient(q_star)[s:])
     Aqq, Aqv = plant.A[n:, :n], plant.A[n:, n:]
     Ba = plant.B[n:]
     g = ctrl.gains

@@ -38,6 +38,9 @@ __all__ = ["LQR", "UnstabilisableError", "bryson_weights"]
 
 #: Relative threshold under which the smallest singular value of a PBH matrix counts as 0.
 RANK_TOLERANCE = 1e-9
+#: Relative distance to the imaginary axis under which an eigenvalue counts as on it (a
+#: defective eigenvalue, e.g. a double integrator's 0, is computed only to ~sqrt(eps)).
+AXIS_TOLERANCE = 1e-6
 
 
 class UnstabilisableError(GainError):
@@ -135,20 +138,20 @@ def _check_stabilisable(lin: Linearization, Q: np.ndarray) -> None:
     w, V = np.linalg.eigh(Q)
     Qh = (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T  # Q^(1/2), Q >= 0
     for lam in np.linalg.eigvals(A):
-        if lam.real < -RANK_TOLERANCE * scale:
+        if lam.real < -AXIS_TOLERANCE * scale:
             continue
         U, sv, _ = np.linalg.svd(np.hstack([A - lam * np.eye(N), B]))
         if sv[-1] <= RANK_TOLERANCE * scale:
             states = _dominant_states(U[:, -1], lin.state_names)
             raise UnstabilisableError(
                 f"the linearisation at q* = {np.array2string(lin.q_star, precision=4)} is not "
-                f"stabilisable: the mode with eigenvalue {_fmt(lam)} (Re >= 0), in "
+                f"stabilisable: the mode with eigenvalue {_fmt(lam)} (Re >= 0 up to rounding), in "
                 f"{', '.join(states)}, cannot be moved by the inputs "
                 f"({', '.join(lin.input_names)}); no LQR (no linear feedback) stabilises q*",
                 lam,
                 states,
             )
-        if abs(lam.real) > RANK_TOLERANCE * scale:
+        if abs(lam.real) > AXIS_TOLERANCE * scale:
             continue
         _, sv, Vh = np.linalg.svd(np.vstack([A - lam * np.eye(N), Qh]))
         if sv[-1] <= RANK_TOLERANCE * scale:
@@ -217,8 +220,10 @@ class LQR:
         _check_stabilisable(lin, self.Q)
         try:
             P = scipy.linalg.solve_continuous_are(lin.A, lin.B, self.Q, self.R)
-        except (np.linalg.LinAlgError, ValueError) as exc:  # pragma: no cover - after PBH
-            raise GainError(f"the Riccati equation could not be solved: {exc}") from exc
+        except (np.linalg.LinAlgError, ValueError) as exc:  # the PBH tests missed a case
+            raise GainError(
+                f"the Riccati equation has no stabilising solution for these weights: {exc}"
+            ) from exc
         P = 0.5 * (P + P.T)
         K = np.linalg.solve(self.R, lin.B.T @ P)
         P.setflags(write=False)
