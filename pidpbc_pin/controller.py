@@ -852,6 +852,15 @@ class PIDPBC:
     def control(self, q: Any, v: Any, xi: Any) -> tuple[np.ndarray, np.ndarray]:
         """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
         pidcon1), dz2/dt = b (y_d - z2) (eq. appdif)."""
+        if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
+            robot = self.robot
+            q = robot._check_vector(q)
+            tau, detK, yd = self._torque_exact(
+                q, robot._check_vector(v, "v"), robot._check_vector(xi, "xi", self._m)
+            )
+            self._check_det(q, detK)
+            self._last_det = (q.copy(), float(detK))
+            return tau, yd
         z1, z2 = self._parts(q, xi)
         tau, yd, _ = self.evaluate(q, v, z1, z2)
         if z2 is None:
@@ -859,8 +868,20 @@ class PIDPBC:
         dz2 = self.filter_b * (yd - z2)
         return tau, (np.concatenate([yd, dz2]) if self.form == "integrator" else dz2)
 
+    @property
+    def _plain_evaluate(self) -> bool:
+        # a subclass that overrides evaluate() is reached through it
+        return type(self).evaluate is PIDPBC.evaluate
+
     def stop_margin(self, q: Any, v: Any, xi: Any) -> float:
-        """det K(q_u) (the engine stops where it falls, relative to its initial value)."""
+        """det K(q_u) (the engine stops where it falls, relative to its initial value).
+
+        An adaptive integrator asks for it at the end point of each step, where the last
+        :meth:`control` call already computed det K: that value is reused.
+        """
+        last = self.__dict__.get("_last_det")
+        if last is not None and type(q) is np.ndarray and bool((last[0] == q).all()):
+            return last[1]
         return self.det_gain(q)
 
     def state_jump(self, new: PIDPBC, xi: Any) -> np.ndarray:
@@ -917,31 +938,42 @@ class PIDPBC:
             yd = self.y_d(q, v)
         return float(yd @ self.KP @ yd)
 
+    @property
+    def auxiliary_size(self) -> int:
+        """The engine integrates V_N(q_u) (m,) along the motion for :meth:`diagnostics`."""
+        return self._m
+
+    def auxiliary_initial(self, q0: Any, v0: Any) -> np.ndarray:
+        """V_N(q_u(0)) (one quadrature, :meth:`Robot.coupling_potential`)."""
+        return self.robot.coupling_potential(np.asarray(q0, dtype=float)[: self._s])
+
+    def auxiliary_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> np.ndarray:
+        """dV_N/dt = m_aa^-1 m_au(q_u) qdot_u (eq. dotvn), at the true state.
+
+        In the continuous integrator form it is read off dz1/dt = y_d:
+        :math:`(y_d - k_a \\dot q_a)/(k_a - k_u)`, no extra Pinocchio call.
+        """
+        s, g = self._s, self.gains
+        if xi_dot is not None and self.form == "integrator":
+            return (np.asarray(xi_dot)[: self._m] - g.ka * v[s:]) / (g.ka - g.ku)
+        return self.robot.coupling_matrix(q) @ v[:s]
+
     def diagnostics(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray,
+        aux: np.ndarray | None = None,
     ) -> dict[str, np.ndarray | None]:
         """The signals recorded for each sample (rows): z1, z2, u, y_d, K, det_K, H_d, U.
 
-        z1 is the integrator of xi (integrator form) or eq. z11 at q (static form); H_d is
-        :meth:`lyapunov` (eq. tilhd) and U :meth:`storage` (eq. u).
+        One ``pin.crba``, one ``pin.computeGeneralizedGravity`` and one or two
+        ``pin.computePotentialEnergy`` a sample; the rest vectorised over the samples.
+        ``aux`` is V_N(q_u) integrated along the motion (:meth:`auxiliary_rate`); without it
+        V_N is computed by quadrature per sample. z1 is the integrator of xi (integrator
+        form) or eq. z11 at q (static form); H_d is eq. tilhd with eq. vdph, U eq. u
+        (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
-        N, m = len(q), self._m
-        z1 = np.empty((N, m))
-        z2 = None if self.derivative != "filtered" else np.asarray(xi, dtype=float)[:, -m:]
-        out = {name: np.empty((N, m)) for name in ("u", "y_d")}
-        K = np.empty((N, m, m))
-        H_d, U = np.empty(N), np.empty(N)
-        for k in range(N):
-            qk, vk = q[k], v[k]
-            z1[k] = xi[k, :m] if self.form == "integrator" else self.integrator_from_q(qk)
-            out["u"][k] = self.input_u(qk, tau[k])
-            out["y_d"][k] = self.y_d(qk, vk)
-            K[k] = np.asarray(self.nonlinear_gain(qk), dtype=float).reshape(m, m)
-            H_d[k] = self.lyapunov(qk, vk)
-            U[k] = self.storage(qk, vk, z1[k])
-        det_K = np.linalg.det(K) if N else np.empty(0)
-        return {"z1": z1, "z2": z2, "K": K, "det_K": det_K, "H_d": H_d, "U": U, **out}
+        from ._diagnostics import pidpbc_diagnostics
 
+        return pidpbc_diagnostics(self, q, v, xi, tau, aux)
 
 @dataclass(frozen=True, repr=False)
 class GainReport:

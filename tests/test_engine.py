@@ -377,7 +377,50 @@ def test_trajectory_pickles_with_its_diagnostics(ctrl):
     back = pickle.loads(pickle.dumps(tr))
     assert not tr.diagnostics_pending
     np.testing.assert_array_equal(back.H_d, tr.H_d)
-    np.testing.assert_allclose(tr.H_d[3], ctrl.lyapunov(tr.q[3], tr.v[3]), rtol=1e-12)
+    np.testing.assert_array_equal(back.tau, tr.tau)
+    assert not back.diagnostics_pending
+
+
+#: recorded H_d, U (V_N integrated along the motion) vs the per-sample methods (quadrature),
+#: relative to max |H_d| of the run
+TOL_DIAG_HU = 1e-9
+CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
+
+
+def _case(name, robot):
+    if name == "crane":
+        crane = pp.load_model("overhead_crane")
+        return pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), np.array([0.3, -0.2, -0.5, 0.4]), {}
+    c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2), cancel_potential=(name != "no cancel"))
+    kw = {"static": {"form": "static"}, "sampled": {"control_period": 2e-3},
+          "heavier plant": {"plant": pp.Robot.from_urdf(_incline_xml(cart_mass=0.55))},
+          "noise": {"control_period": 2e-3, "measurement_noise": 1e-3, "seed": 1}}
+    return c, Q0, kw.get(name, {})
+
+
+@pytest.mark.parametrize(
+    "name", ["cancel", "no cancel", "static", "sampled", "heavier plant", "noise", "crane"]
+)
+def test_recorded_diagnostics_match_the_per_sample_methods(robot, name):
+    """Every recorded signal against the PIDPBC method that defines it, at every sample;
+    H_d and U rest on V_N integrated along the motion instead of a quadrature per sample."""
+    c, q0, kw = _case(name, robot)
+    tr = pp.simulate(c, q0, t_final=2.0, n_out=41, setpoints=[(1.0, c.q_star)], **kw)
+    assert tr.success, tr.message
+    scale = np.abs(tr.H_d).max()
+    for k in range(len(tr)):
+        ck = tr.controller if tr.t[k] < 1.0 or k == 20 else tr.controller.with_setpoint(c.q_star)
+        qk, vk = tr.q[k], tr.v[k]
+        z1 = tr.z1[k]
+        assert abs(tr.H_d[k] - ck.lyapunov(qk, vk)) <= TOL_DIAG_HU * scale, (name, k)
+        assert abs(tr.U[k] - ck.storage(qk, vk, z1)) <= TOL_DIAG_HU * scale, (name, k)
+        np.testing.assert_allclose(tr.K[k], ck.nonlinear_gain(qk), rtol=1e-12)
+        np.testing.assert_allclose(tr.det_K[k], ck.det_gain(qk), rtol=1e-12)
+        np.testing.assert_allclose(tr.y_d[k], ck.y_d(qk, vk), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(tr.u[k], ck.input_u(qk, tr.tau[k]), rtol=1e-12, atol=1e-13)
+        if kw.get("form") == "static":
+            np.testing.assert_allclose(z1, ck.integrator_from_q(qk), rtol=0,
+                                       atol=TOL_DIAG_HU * np.abs(tr.z1).max())
 
 
 def test_the_engine_does_not_import_the_controller_module():

@@ -31,6 +31,8 @@ TOL_Z1_DRIFT = 1e-7
 TOL_FORMS_Q = 1e-8
 #: jump of z1 vs its closed form (sums of O(10) numbers).
 TOL_JUMP = 1e-10
+#: recorded H_d (V_N integrated at rtol = 1e-9) vs ctrl.lyapunov (V_N by quadrature).
+TOL_HD_INTEGRATED = 1e-10
 
 
 @pytest.fixture(scope="module")
@@ -465,7 +467,9 @@ def test_recorded_signals_are_consistent(ctrl, run_change):
     np.testing.assert_allclose(tr.y_d[i], c.y_d(tr.q[i], tr.v[i]), rtol=1e-12)
     np.testing.assert_allclose(tr.K[i], c.nonlinear_gain(tr.q[i]), rtol=1e-12)
     np.testing.assert_allclose(tr.det_K[i], c.det_gain(tr.q[i]), rtol=1e-12)
-    np.testing.assert_allclose(tr.H_d[i], c.lyapunov(tr.q[i], tr.v[i]), rtol=1e-12)
+    # H_d uses V_N integrated along the motion (no quadrature per sample): the integrator's
+    # accuracy, not round-off (see test_engine.py for every sample and other robots)
+    np.testing.assert_allclose(tr.H_d[i], c.lyapunov(tr.q[i], tr.v[i]), rtol=TOL_HD_INTEGRATED)
     np.testing.assert_allclose(tr.U[i], c.storage(tr.q[i], tr.v[i], tr.z1[i]), rtol=1e-12)
     np.testing.assert_allclose(
         tr.qdd[i], c.robot.forward_dynamics(tr.q[i], tr.v[i], tr.tau[i]), rtol=1e-12

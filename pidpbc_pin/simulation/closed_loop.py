@@ -4,11 +4,13 @@ The integrated state is
 
 .. math::
 
-    x = (q, \\dot q, \\xi[, w]),
+    x = (q, \\dot q, \\xi, \\mathrm{aux}[, w]),
 
 q in the paper's order ``(q_u, q_a)``, :math:`\\xi` the controller state of the protocol
 (integrated only for the continuous controller; a sampled-data controller holds it between
-ticks) and :math:`w = \\int |y_d|^2_{K_P} dt` (or the controller's ``dissipation_rate``) when
+ticks), ``aux`` the controller's auxiliary quadratures along the true motion (its optional
+``auxiliary_rate``; PID-PBC: :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u`, so that the
+recorded H_d needs no quadrature per sample) and :math:`w = \\int |y_d|^2_{K_P} dt` (or the controller's ``dissipation_rate``) when
 ``record_dissipation`` is on. The engine reaches the controller only through
 :mod:`~pidpbc_pin.simulation.protocol`.
 """
@@ -25,7 +27,12 @@ from ..errors import GainError, PidPbcError
 from .options import Options, fmt
 from .plant import Plant
 
-__all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop"]
+__all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "finite"]
+
+
+def finite(a: np.ndarray) -> bool:
+    """All entries finite; one dot product unless it overflows (|a| > 1e154) or is NaN."""
+    return math.isfinite(a.dot(a)) or bool(np.all(np.isfinite(a)))
 
 
 class NonFinite(Exception):
@@ -93,6 +100,7 @@ class Records:
     tau: list[np.ndarray] = field(default_factory=list)
     seg: list[int] = field(default_factory=list)
     w: list[float] = field(default_factory=list)
+    aux: list[np.ndarray] = field(default_factory=list)
 
 
 class ClosedLoop:
@@ -106,7 +114,10 @@ class ClosedLoop:
         self.k = int(ctrl.state_size)
         self.sampled = opts.period > 0
         self.i_xi = 2 * n
-        self.i_w = 2 * n + (0 if self.sampled else self.k)
+        self.i_aux = 2 * n + (0 if self.sampled else self.k)
+        # auxiliary quadratures the diagnostics need (PID-PBC: V_N(q_u) along the motion)
+        self.n_aux = int(getattr(ctrl, "auxiliary_size", 0) or 0)
+        self.i_w = self.i_aux + self.n_aux
         self.dim = self.i_w + (1 if opts.record_dissipation else 0)
         self.plant = Plant(opts.plant, opts.damping, opts.disturbance, opts.torque_limits)
         self.monitor = Monitor()
@@ -152,11 +163,14 @@ class ClosedLoop:
         x = np.zeros(self.dim)
         x[:n], x[n:2 * n] = opts.q0, opts.v0
         if not self.sampled:
-            x[self.i_xi:self.i_w] = opts.xi0
+            x[self.i_xi:self.i_aux] = opts.xi0
+        if self.n_aux:
+            aux0 = opts.ctrl.auxiliary_initial(opts.q0, opts.v0)
+            x[self.i_aux:self.i_w] = np.asarray(aux0, dtype=float).reshape(self.n_aux)
         return x
 
     def xi_of(self, x: np.ndarray) -> np.ndarray:
-        return self.held_xi if self.sampled else x[self.i_xi:self.i_w]
+        return self.held_xi if self.sampled else x[self.i_xi:self.i_aux]
 
     def switch(self, seg: int, x: np.ndarray) -> None:
         """Set-point change to segment ``seg``: the controller state jumps (state_jump)."""
@@ -165,7 +179,7 @@ class ClosedLoop:
         if self.sampled:
             self.held_xi = xi
         else:
-            x[self.i_xi:self.i_w] = xi
+            x[self.i_xi:self.i_aux] = xi
         self.ctrl, self.seg = new, seg
 
     # ------------------------------------------------------------------ controller
@@ -181,7 +195,7 @@ class ClosedLoop:
             self.monitor.flag(t, x, f"the controller's torque ({exc})")
             return self._nan_m, None
         tau = np.asarray(tau, dtype=float)
-        if not np.all(np.isfinite(tau)):
+        if not finite(tau):
             self.monitor.flag(t, x, f"the controller's torque ({fmt(tau)})")
         return tau, xidot
 
@@ -191,7 +205,7 @@ class ClosedLoop:
         n = self.n
         q, v = x[:n], x[n:2 * n]
         out = np.empty(self.dim)
-        if not np.all(np.isfinite(x)):
+        if not finite(x):
             self.monitor.flag_trial_state(t, x, self.dim)
             out.fill(np.nan)
             return out
@@ -201,18 +215,20 @@ class ClosedLoop:
             tau = self.held_tau
             xi = self.held_xi
         else:
-            xi = x[self.i_xi:self.i_w]
+            xi = x[self.i_xi:self.i_aux]
             tau, xidot = self.control(c, t, x, q, v, xi)
-            if not np.all(np.isfinite(tau)):
+            if not finite(tau):
                 out.fill(np.nan)
                 return out
             if self.k:
-                out[self.i_xi:self.i_w] = xidot
+                out[self.i_xi:self.i_aux] = xidot
         out[:n] = v
         out[n:2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
+        if self.n_aux:
+            out[self.i_aux:self.i_w] = c.auxiliary_rate(q, v, xi, xidot)
         if self.opts.record_dissipation:
             out[self.i_w] = c.dissipation_rate(q, v, xi, xidot)
-        if not np.all(np.isfinite(out)):
+        if not finite(out):
             self.monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
         return out
 
@@ -225,4 +241,6 @@ class ClosedLoop:
         if self.sampled:
             r.tau.append(self.held_tau)
         r.seg.append(self.seg)
+        if self.n_aux:
+            r.aux.append(x[self.i_aux:self.i_w].copy())
         r.w.append(float(x[self.i_w]) if self.opts.record_dissipation else 0.0)

@@ -4,7 +4,8 @@ Between set-point changes the closed-loop state :math:`x = (q, \\dot q, \\xi[, w
 integrated by ``scipy.integrate.DOP853`` (default; or another ``method``) stepping on its
 own, with the stop events located by Brent's method on the solver's dense output of the
 step where they change sign, as ``solve_ivp`` does; output samples are read from the dense
-output of the step covering them.
+output of the step covering them. The dense output (three more evaluations of the vector
+field a step for DOP853) is built only for the steps that need it.
 """
 
 from __future__ import annotations
@@ -100,19 +101,23 @@ def integrate(
             stop = Stop("nan", t_new, np.array(y_new, dtype=float), "the integrated state",
                         t_old, None)
             return stop, t_old, y_new, None
-        sol = solver.dense_output()
+        # the dense output costs 3 more evaluations (DOP853): built only when needed
+        sol = None
         g_new = [ev(t_new, y_new) for ev in events]
         t_stop, which = None, -1
         for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
             if ga > 0 and gb <= 0:
+                sol = solver.dense_output() if sol is None else sol
                 root = _event_root(events[i], sol, t_old, t_new, gb)
                 if t_stop is None or root < t_stop:
                     t_stop, which = root, i
         t_hi = t_new if t_stop is None else t_stop
         while k_out < t_out.size and t_out[k_out] <= t_hi:
+            sol = solver.dense_output() if sol is None else sol
             emit(float(t_out[k_out]), np.asarray(sol(t_out[k_out]), dtype=float))
             k_out += 1
         if t_stop is not None:
+            assert sol is not None
             x_stop = np.asarray(sol(t_stop), dtype=float)
             return Stop(_EVENT_STATUS[which], t_stop, x_stop, ""), t_stop, x_stop, None
         g_old = g_new

@@ -133,10 +133,17 @@ class SupportsDiagnostics(Protocol):
     ``diagnostics`` is called once per constant-set-point segment, vectorised over its
     samples (rows), only when a diagnostic field of the trajectory is first read. It returns
     a dict with any of the keys of :data:`~pidpbc_pin.simulation.trajectory.DIAGNOSTICS`.
+
+    A controller may also ask the engine to integrate auxiliary quadratures along the true
+    motion (``auxiliary_size`` > 0, ``auxiliary_initial(q0, v0)``,
+    ``auxiliary_rate(q, v, xi, xi_dot)``; ``xi_dot`` is ``None`` between the ticks of a
+    sampled-data run); their values at the samples come as ``aux`` (N, auxiliary_size).
+    The PID-PBC integrates V_N(q_u) this way instead of a quadrature per sample.
     """
 
     def diagnostics(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray,
+        aux: np.ndarray | None,
     ) -> dict[str, np.ndarray]: ...
 
     def dissipation_rate(

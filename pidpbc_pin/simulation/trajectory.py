@@ -1,11 +1,13 @@
 """The result of a closed-loop run: :class:`Trajectory`, the signals sampled at times ``t``.
 
-The arrays every controller gives (t, q, v, qdd, tau, xi, q_star) are filled when the run
-ends; the signals of the PID-PBC (z1, z2, u, y_d, K, det_K, H_d, U) come from the
-controller's optional ``diagnostics`` member (see :mod:`pidpbc_pin.simulation.protocol`) and
-are ``None`` for a controller without one. They are evaluated on first access of any of them
-(one vectorised pass over the samples), so a run whose diagnostics are never read does not
-pay for them; pickling or saving a trajectory evaluates them first.
+The arrays every controller gives (t, q, v, xi, q_star) are filled when the run ends; the
+torque and acceleration at the samples (tau, qdd) and the signals of the PID-PBC (z1, z2, u,
+y_d, K, det_K, H_d, U, from the controller's optional ``diagnostics`` member, see
+:mod:`pidpbc_pin.simulation.protocol`; ``None`` for a controller without one) are evaluated
+on first access of any of them (:data:`LAZY`), in one pass over the samples, so a run whose
+signals are never read does not pay for them. Pickling or saving a trajectory evaluates
+them first. They are functions of the recorded states and of the controller objects, which
+must not be changed in between.
 """
 
 from __future__ import annotations
@@ -21,13 +23,15 @@ import numpy as np
 
 from ..errors import ConfigurationError
 
-__all__ = ["DIAGNOSTICS", "STATUSES", "LimitReport", "Trajectory"]
+__all__ = ["DIAGNOSTICS", "LAZY", "STATUSES", "LimitReport", "Trajectory"]
 
 #: Possible values of :attr:`Trajectory.status`.
 STATUSES = ("success", "singular_gain", "diverged", "nan", "integration_failed")
 
 #: Fields filled from the controller's ``diagnostics`` member (``None`` without one).
 DIAGNOSTICS = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
+#: Fields a run evaluates on first access of any of them.
+LAZY = ("tau", "qdd") + DIAGNOSTICS
 
 
 @dataclass(frozen=True)
@@ -180,13 +184,13 @@ class Trajectory:
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
         if self._deferred is not None:
-            for name in DIAGNOSTICS:  # read through __getattr__ until evaluated
+            for name in LAZY:  # read through __getattr__ until evaluated
                 self.__dict__.pop(name, None)
 
     def __getattr__(self, name: str) -> Any:
         # only called when normal lookup fails: a deferred diagnostic not yet evaluated
         d = object.__getattribute__(self, "__dict__")
-        if name in DIAGNOSTICS and d.get("_deferred") is not None:
+        if name in LAZY and d.get("_deferred") is not None:
             self._evaluate_diagnostics()
             return d[name]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
@@ -195,12 +199,12 @@ class Trajectory:
         d = self.__dict__
         thunk, d["_deferred"] = d["_deferred"], None
         values = thunk()
-        for name in DIAGNOSTICS:
+        for name in LAZY:
             d[name] = values.get(name)
 
     @property
     def diagnostics_pending(self) -> bool:
-        """True while the controller's diagnostics have not been evaluated yet."""
+        """True while the signals of :data:`LAZY` have not been evaluated yet."""
         return self.__dict__.get("_deferred") is not None
 
     def __getstate__(self) -> dict[str, Any]:
