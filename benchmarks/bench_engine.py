@@ -131,7 +131,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= 1.3); "
           f"not read: {t1001_lazy / t2:.2f}")
 
-    tb, (x_bare, nfev_bare) = _best(lambda: _bare_solve_ivp(ctrl), args.repeats)
+    # interleaved, so that both see the same load of the machine
+    t2 = tb = math.inf
+    for _ in range(args.repeats):
+        ta_, tr2 = _best(lambda: run(2), 1)
+        tb_, (x_bare, nfev_bare) = _best(lambda: _bare_solve_ivp(ctrl), 1)
+        t2, tb = min(t2, ta_), min(tb, tb_)
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
     print("2. closed loop, 2 samples, over a bare solve_ivp(DOP853) on the same calls")
     print(f"   engine {t2 * 1e3:8.1f} ms (nfev {tr2.nfev})   bare {tb * 1e3:8.1f} ms "

@@ -5,8 +5,8 @@ The same formulas as ``PIDPBC.y_d``, ``nonlinear_gain`` (eq. bark0), ``desired_i
 and ``input_u`` (eq. utau), evaluated over N samples with one ``pin.crba``, one
 ``pin.computeGeneralizedGravity`` and one or two ``pin.computePotentialEnergy`` per sample
 and batched NumPy for the rest. V_N(q_u) comes integrated along the motion (the engine's
-auxiliary state, :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u`) instead of a quadrature
-per sample.
+auxiliary state, :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u`, or z1 itself on the
+continuous integrator form) instead of a quadrature per sample.
 """
 
 from __future__ import annotations
@@ -54,8 +54,30 @@ def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ni,nij,nj->n", a, P, b)
 
 
+def _coupling_potential(ctrl: Any, q: np.ndarray, xi: np.ndarray,
+                        aux: np.ndarray | None, period: float) -> np.ndarray:
+    """V_N(q_u) at the samples of one constant-set-point segment (N, m).
+
+    From the auxiliary state when the engine integrated it; on the continuous integrator
+    form from z1 itself, which integrates y_d: along the motion
+    :math:`z_1(t) - z_1(t_0) = k_a (q_a(t) - q_a(t_0)) + (k_a - k_u)(V_N(t) - V_N(t_0))`,
+    with one quadrature at the segment's first sample; else (sampled data, where z1 follows
+    Tustin's rule) by quadrature at every sample.
+    """
+    robot, g = ctrl.robot, ctrl.gains
+    s, m, N = robot.s, robot.m, len(q)
+    if aux is not None:
+        return np.asarray(aux, dtype=float).reshape(N, m)
+    if ctrl.form == "integrator" and period == 0.0 and N:
+        VN0 = robot.coupling_potential(q[0, :s])
+        dz = xi[:, :m] - xi[0, :m] - g.ka * (q[:, s:] - q[0, s:])
+        return VN0 + dz / (g.ka - g.ku)
+    return np.array([robot.coupling_potential(qk[:s]) for qk in q]).reshape(N, m)
+
+
 def pidpbc_diagnostics(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray,
-                       tau: np.ndarray, aux: np.ndarray | None) -> dict[str, Any]:
+                       tau: np.ndarray, aux: np.ndarray | None, period: float = 0.0
+                       ) -> dict[str, Any]:
     """z1, z2, u, y_d, K, det_K, H_d, U of the PID-PBC ``ctrl`` at the samples (rows)."""
     robot, g = ctrl.robot, ctrl.gains
     s, m = robot.s, robot.m
@@ -80,13 +102,10 @@ def pidpbc_diagnostics(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray,
     B = ke * ka * m_au + ka * (ka - ku) * (KD @ X)
     D = ke * ka * m_aa + ka**2 * KD
     vMdv = _quad(vu, A, vu) + 2 * _quad(va, B, vu) + _quad(va, D, va)
-    if aux is None:
-        VN = np.array([robot.coupling_potential(qk[:s]) for qk in q]).reshape(N, m)
-    else:
-        VN = np.asarray(aux, dtype=float).reshape(N, m)
+    xi = np.asarray(xi, dtype=float).reshape(N, -1)
+    VN = _coupling_potential(ctrl, q, xi, aux, period)
     w = ka * (q[:, s:] - ctrl.q_star[s:]) + (ka - ku) * (VN - ctrl._VN_star)  # z1 - z1*
     H_d = 0.5 * vMdv + ke * ku * Vu + 0.5 * _quad(w, KI, w)
-    xi = np.asarray(xi, dtype=float).reshape(N, -1)
     z1 = xi[:, :m] if ctrl.form == "integrator" else w + ctrl._z1_eq
     z2 = xi[:, -m:] if ctrl.derivative == "filtered" else None
     H_u = 0.5 * _quad(vu, mus, vu) + Vu

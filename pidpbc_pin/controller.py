@@ -853,6 +853,7 @@ class PIDPBC:
         """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
         pidcon1), dz2/dt = b (y_d - z2) (eq. appdif)."""
         if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
+            # the hot path of a simulation: the kernel, once
             robot = self.robot
             q = robot._check_vector(q)
             tau, detK, yd = self._torque_exact(
@@ -871,7 +872,10 @@ class PIDPBC:
     @property
     def _plain_evaluate(self) -> bool:
         # a subclass that overrides evaluate() is reached through it
-        return type(self).evaluate is PIDPBC.evaluate
+        plain = self.__dict__.get("_plain")
+        if plain is None:
+            plain = self.__dict__["_plain"] = type(self).evaluate is PIDPBC.evaluate
+        return plain
 
     def stop_margin(self, q: Any, v: Any, xi: Any) -> float:
         """det K(q_u) (the engine stops where it falls, relative to its initial value).
@@ -927,7 +931,8 @@ class PIDPBC:
                 a = 0.5 * self.filter_b * T
                 z2 = ((1 - a) * z2 + a * (memory + y_k)) / (1 + a)
             parts.append(z2)
-        tau, _, _ = self.evaluate(q, v, z1, z2)
+        tau, _, detK = self.evaluate(q, v, z1, z2)
+        self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
         return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
 
     def dissipation_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> float:
@@ -938,10 +943,13 @@ class PIDPBC:
             yd = self.y_d(q, v)
         return float(yd @ self.KP @ yd)
 
-    @property
-    def auxiliary_size(self) -> int:
-        """The engine integrates V_N(q_u) (m,) along the motion for :meth:`diagnostics`."""
-        return self._m
+    def auxiliary_states(self, sampled: bool) -> int:
+        """How many auxiliary states the engine integrates for :meth:`diagnostics`: V_N(q_u)
+        (m,) on the continuous static form (which evaluates eq. z11 anyway); none on the
+        continuous integrator form, where z1 itself integrates y_d and V_N follows from it,
+        nor with sampled data, where one quadrature per recorded sample is cheaper than one
+        more state in every step."""
+        return self._m if (self.form == "static" and not sampled) else 0
 
     def auxiliary_initial(self, q0: Any, v0: Any) -> np.ndarray:
         """V_N(q_u(0)) (one quadrature, :meth:`Robot.coupling_potential`)."""
@@ -955,25 +963,26 @@ class PIDPBC:
         """
         s, g = self._s, self.gains
         if xi_dot is not None and self.form == "integrator":
-            return (np.asarray(xi_dot)[: self._m] - g.ka * v[s:]) / (g.ka - g.ku)
+            return (xi_dot[: self._m] - g.ka * v[s:]) * (1.0 / (g.ka - g.ku))
         return self.robot.coupling_matrix(q) @ v[:s]
 
     def diagnostics(
         self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray,
-        aux: np.ndarray | None = None,
+        aux: np.ndarray | None = None, period: float = 0.0,
     ) -> dict[str, np.ndarray | None]:
         """The signals recorded for each sample (rows): z1, z2, u, y_d, K, det_K, H_d, U.
 
         One ``pin.crba``, one ``pin.computeGeneralizedGravity`` and one or two
         ``pin.computePotentialEnergy`` a sample; the rest vectorised over the samples.
         ``aux`` is V_N(q_u) integrated along the motion (:meth:`auxiliary_rate`); without it
-        V_N is computed by quadrature per sample. z1 is the integrator of xi (integrator
+        V_N follows from the integrated z1 (continuous integrator form, ``period`` = 0) or
+        is computed by quadrature per sample (sampled data: Tustin's z1 is not exact). z1 is the integrator of xi (integrator
         form) or eq. z11 at q (static form); H_d is eq. tilhd with eq. vdph, U eq. u
         (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
         from ._diagnostics import pidpbc_diagnostics
 
-        return pidpbc_diagnostics(self, q, v, xi, tau, aux)
+        return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
 
 @dataclass(frozen=True, repr=False)
 class GainReport:

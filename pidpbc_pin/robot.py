@@ -324,6 +324,7 @@ class Robot:
         kind_of = dict(zip(self.joint_names, kinds, strict=False))
         self._idx = np.array([model.joints[jid_of[c]].idx_v for c in self.coordinate_names])
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
+        self._inv_idx = np.argsort(self._idx)
         # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
         pa = self._idx[self.s :][:, None]
         pu = self._idx[: self.s][None, :]
@@ -516,11 +517,8 @@ class Robot:
         return arr
 
     def _to_tangent(self, x: np.ndarray) -> np.ndarray:
-        if self._identity_order:
-            return x
-        out = np.empty(self.n)
-        out[self._idx] = x
-        return out
+        # out[idx] = x, as one gather with the inverse permutation (a hot path of simulate)
+        return x if self._identity_order else x[self._inv_idx]
 
     def _from_tangent(self, x: np.ndarray) -> np.ndarray:
         return x if self._identity_order else x[self._idx]

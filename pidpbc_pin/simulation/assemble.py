@@ -72,7 +72,8 @@ class _Signals:
             if rows.size == 0:
                 continue
             aux = None if self.aux is None else self.aux[rows]
-            values = c.diagnostics(self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux)
+            values = c.diagnostics(self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux,
+                                   self.loop.opts.period)
             for name, val in values.items():
                 if name not in DIAGNOSTICS or val is None:
                     continue

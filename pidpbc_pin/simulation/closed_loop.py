@@ -116,7 +116,8 @@ class ClosedLoop:
         self.i_xi = 2 * n
         self.i_aux = 2 * n + (0 if self.sampled else self.k)
         # auxiliary quadratures the diagnostics need (PID-PBC: V_N(q_u) along the motion)
-        self.n_aux = int(getattr(ctrl, "auxiliary_size", 0) or 0)
+        states = getattr(ctrl, "auxiliary_states", None)
+        self.n_aux = int(states(self.sampled)) if callable(states) else 0
         self.i_w = self.i_aux + self.n_aux
         self.dim = self.i_w + (1 if opts.record_dissipation else 0)
         self.plant = Plant(opts.plant, opts.damping, opts.disturbance, opts.torque_limits)

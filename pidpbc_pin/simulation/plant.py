@@ -22,6 +22,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ..errors import ConfigurationError
 
@@ -177,6 +178,9 @@ class Plant:
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
         self._fd = robot._forward_dynamics
+        # direct pin.aba on the permuted vectors when the configuration is the coordinates
+        self._direct = bool(getattr(robot, "_plain_config", False)) and not robot._has_springs
+        self._perm = None if robot._identity_order else (robot._inv_idx, robot._idx)
 
     @property
     def has_disturbance(self) -> bool:
@@ -201,6 +205,11 @@ class Plant:
             gen[self.s:] += self._d_const
         elif self._d_fun is not None:
             gen[self.s:] += self.disturbance(t)
-        if self.D is not None:
-            return self._fd(q, v, gen - self.D * v)
-        return self._fd(q, v, gen)
+        force = gen if self.D is None else gen - self.D * v
+        if not self._direct:
+            return self._fd(q, v, force)
+        r = self.robot
+        if self._perm is None:
+            return np.array(pin.aba(r.model, r.data, q, v, force))
+        inv, idx = self._perm
+        return pin.aba(r.model, r.data, q[inv], v[inv], force[inv])[idx]

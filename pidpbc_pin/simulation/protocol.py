@@ -135,16 +135,18 @@ class SupportsDiagnostics(Protocol):
     a dict with any of the keys of :data:`~pidpbc_pin.simulation.trajectory.DIAGNOSTICS`.
 
     A controller may also ask the engine to integrate auxiliary quadratures along the true
-    motion (``auxiliary_size`` > 0, ``auxiliary_initial(q0, v0)``,
+    motion (``auxiliary_states(sampled) -> k`` > 0, ``auxiliary_initial(q0, v0)``,
     ``auxiliary_rate(q, v, xi, xi_dot)``; ``xi_dot`` is ``None`` between the ticks of a
-    sampled-data run); their values at the samples come as ``aux`` (N, auxiliary_size).
+    sampled-data run); their values at the samples come as ``aux`` (N, k), else ``None``.
     The PID-PBC integrates V_N(q_u) this way instead of a quadrature per sample.
     """
 
     def diagnostics(
         self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray,
-        aux: np.ndarray | None,
-    ) -> dict[str, np.ndarray]: ...
+        aux: np.ndarray | None, period: float,
+    ) -> dict[str, np.ndarray]:
+        """Signals at the samples (rows); ``period`` is the control period (0: continuous)."""
+        ...
 
     def dissipation_rate(
         self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, xi_dot: np.ndarray

@@ -4,7 +4,9 @@ At each tick the controller measures :math:`(q, \\dot q)(t_k)` (plus measurement
 seeded Gaussian sample per tick and coordinate, when asked), updates its state by its own
 ``sampled_update`` (PID-PBC: Tustin's rule) or else by holding the previous rate, and
 applies :math:`\\tau_k` until :math:`t_{k+1}` (zero-order hold), as a digital controller on
-hardware does. The plant between ticks is integrated from the true state.
+hardware does. The plant between ticks is integrated from the true state by the classical
+fourth-order Runge-Kutta method with a fixed step (:class:`_FixedStep`): one integration per
+tick, no solver built per tick.
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ from typing import Any
 import numpy as np
 
 from ..errors import GainError, PidPbcError
-from .closed_loop import ClosedLoop, NonFinite, Stop
-from .continuous import integrate, solver_options
+from .closed_loop import ClosedLoop, NonFinite, Stop, finite
 from .options import fmt
 
-__all__ = ["run_sampled"]
+__all__ = ["MAX_FIXED_STEP", "run_sampled"]
+
+#: Largest step [s] of the fixed-step integration between ticks.
+MAX_FIXED_STEP = 1e-3
 
 
 def _ticks(ta: float, tb: float, T: float, grid: np.ndarray) -> list[float]:
@@ -83,9 +87,95 @@ class _Ticker:
             raise NonFinite(t, x.copy(), f"the controller's torque ({exc})") from exc
         if not np.all(np.isfinite(tau)):
             raise NonFinite(t, x.copy(), f"the controller's torque ({fmt(tau)})")
+        if loop.watch:  # the law is evaluated, hence can be singular, at the ticks only
+            margin = float(loop.ctrl.stop_margin(q, v, xi))
+            if loop.sign0 * margin / loop.scale0 - loop.opts.det_threshold <= 0:
+                raise NonFinite(t, x.copy(), "", loop.stop_status or "singular_gain")
         loop.held_xi = xi
         loop.ticks.append(tau)
         loop.held_tau = tau
+
+
+class _FixedStep:
+    """Classical Runge-Kutta 4 over one tick interval, with output samples and events.
+
+    Within a tick the torque is held, so the vector field is smooth there and every tick
+    is a step boundary: RK4 keeps its fourth order. The step is h = min(T, max_step,
+    :data:`MAX_FIXED_STEP`), so its global error O(h^4) stays orders of magnitude below the
+    O(T) effect of the zero-order hold itself (the tests measure both). A sample or an event
+    inside a step is evaluated by one RK4 step of the partial length from the step's start.
+    The divergence bound is watched after every step (its crossing located by Brent's
+    method on that partial step); the controller's stop margin at every tick, where the
+    law is evaluated (the run stops at the first tick where it falls below the threshold).
+    """
+
+    def __init__(self, loop: ClosedLoop, report: Callable[[float], None] | None) -> None:
+        o = loop.opts
+        self.loop, self.report = loop, report
+        self.h = min(o.period, o.max_step, MAX_FIXED_STEP)
+        self.events = [loop.norm_event]  # the stop margin is checked at the ticks
+        self.budget = np.inf if o.max_steps is None else o.max_steps
+        self.max_steps = o.max_steps
+
+    def step(self, t: float, x: np.ndarray, h: float) -> np.ndarray:
+        f = self.loop.rhs
+        k1 = f(t, x)
+        k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
+        k3 = f(t + 0.5 * h, x + (0.5 * h) * k2)
+        k4 = f(t + h, x + h * k3)
+        return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+
+    def _event(self, ta: float, xa: np.ndarray, tb: float, xb: np.ndarray) -> Stop | None:
+        stop = None
+        for ev in self.events:
+            ga, gb = ev(ta, xa), ev(tb, xb)
+            if ga > 0 and gb <= 0:
+                from scipy.optimize import brentq
+
+                def g(tt: float, ev: Any = ev) -> float:
+                    return ev(tt, self.step(ta, xa, tt - ta))
+
+                root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=4e-16))
+                if stop is None or root < stop.t:
+                    stop = Stop("diverged", root, self.step(ta, xa, root - ta), "")
+        return stop
+
+    def _failed(self, ta: float, xa: np.ndarray) -> Stop:
+        mon = self.loop.monitor
+        bad_x = mon.bad_x if mon.bad_x is not None else xa
+        what = mon.bad_what or "the integrated state"
+        return Stop(mon.bad_status, mon.bad_t, bad_x, what, ta, xa.copy())
+
+    def integrate(self, t0: float, x: np.ndarray, t1: float, t_out: np.ndarray
+                  ) -> tuple[Stop | None, np.ndarray]:
+        """From t0 to t1 (one tick interval), emitting the samples t_out in (t0, t1)."""
+        n_steps = max(1, math.ceil((t1 - t0) / self.h - 1e-9))
+        h = (t1 - t0) / n_steps
+        k_out = 0
+        for j in range(n_steps):
+            if self.budget <= 0:
+                detail = (f"the step budget max_steps = {self.max_steps} is exhausted (the "
+                          "closed loop needs ever smaller steps: very fast or nearly singular "
+                          "motion)")
+                return Stop("integration_failed", t0 + j * h, x.copy(), detail), x
+            self.budget -= 1
+            ta = t0 + j * h
+            tb = t1 if j == n_steps - 1 else t0 + (j + 1) * h
+            xb = self.step(ta, x, tb - ta)
+            if not finite(xb):
+                return self._failed(ta, x), x
+            stop = self._event(ta, x, tb, xb)
+            t_hi = tb if stop is None else stop.t
+            while k_out < t_out.size and t_out[k_out] <= t_hi:
+                ts = float(t_out[k_out])
+                self.loop.record(ts, xb if ts == tb else self.step(ta, x, ts - ta))
+                k_out += 1
+            if stop is not None:
+                return stop, stop.x
+            x = xb
+            if self.report is not None:
+                self.report(tb)
+        return None, x
 
 
 def run_sampled(loop: ClosedLoop, report: Callable[[float], None] | None
@@ -93,12 +183,10 @@ def run_sampled(loop: ClosedLoop, report: Callable[[float], None] | None
     """Integrate the sampled-data closed loop; returns (stop or None, final state)."""
     o = loop.opts
     x = loop.initial_state()
-    opts = solver_options(loop)
-    events = loop.events()
     grid = o.grid
     grid_set = set(grid.tolist())
     ticker = _Ticker(loop)
-    step: float | None = None
+    stepper = _FixedStep(loop, report)
     for seg in range(len(o.controllers)):
         ta, tb = o.bounds[seg], o.bounds[seg + 1]
         if seg > 0:
@@ -107,16 +195,18 @@ def run_sampled(loop: ClosedLoop, report: Callable[[float], None] | None
         ticks = _ticks(ta, tb, o.period, grid)
         tick_set = set(ticks)
         edges = sorted(set([ta] + ticks))
+        k0 = 0
         for j, te in enumerate(edges):
             tn = edges[j + 1] if j + 1 < len(edges) else tb
             if te in tick_set:
                 ticker.tick(te, x)
             if j == 0 or te in grid_set:
                 loop.record(te, x)
-            stop, _, x, step = integrate(
-                loop.rhs, te, x, tn, inner[(inner > te) & (inner < tn)], events, opts, step,
-                report, loop.record, loop.monitor,
-            )
+            k1 = int(np.searchsorted(inner, tn, side="left"))
+            while k0 < k1 and inner[k0] <= te:
+                k0 += 1
+            stop, x = stepper.integrate(te, x, tn, inner[k0:k1])
+            k0 = k1
             if stop is not None:
                 return stop, x
         loop.record(tb, x)
