@@ -976,8 +976,9 @@ class PIDPBC:
         ``pin.computePotentialEnergy`` a sample; the rest vectorised over the samples.
         ``aux`` is V_N(q_u) integrated along the motion (:meth:`auxiliary_rate`); without it
         V_N follows from the integrated z1 (continuous integrator form, ``period`` = 0) or
-        is computed by quadrature per sample (sampled data: Tustin's z1 is not exact). z1 is the integrator of xi (integrator
-        form) or eq. z11 at q (static form); H_d is eq. tilhd with eq. vdph, U eq. u
+        is computed by quadrature per sample (sampled data: Tustin's z1 is not exact). z1 is
+        the integrator of xi (integrator form) or eq. z11 at q (static form); H_d is eq.
+        tilhd with eq. vdph, U eq. u
         (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
         from ._diagnostics import pidpbc_diagnostics

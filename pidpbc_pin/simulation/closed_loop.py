@@ -9,9 +9,10 @@ The integrated state is
 q in the paper's order ``(q_u, q_a)``, :math:`\\xi` the controller state of the protocol
 (integrated only for the continuous controller; a sampled-data controller holds it between
 ticks), ``aux`` the controller's auxiliary quadratures along the true motion (its optional
-``auxiliary_rate``; PID-PBC: :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u`, so that the
-recorded H_d needs no quadrature per sample) and :math:`w = \\int |y_d|^2_{K_P} dt` (or
-the controller's ``dissipation_rate``) when ``record_dissipation`` is on. The engine reaches the controller only through
+``auxiliary_rate``; PID-PBC: :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u` on the
+static form, so that the recorded H_d needs no quadrature per sample) and
+:math:`w = \\int |y_d|^2_{K_P} dt` (or the controller's ``dissipation_rate``) when
+``record_dissipation`` is on. The engine reaches the controller only through
 :mod:`~pidpbc_pin.simulation.protocol`.
 """
 
