@@ -21,30 +21,50 @@ __all__ = ["pidpbc_diagnostics"]
 
 def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-    """M (N, n, n), grad V (N, n), V_u(q_u) (N,) and V_a(q_a) (N,) or None, paper order."""
+    """M (N, n, n), grad V (N, n), V_u(q_u) (N,) and V_a(q_a) (N,) or None, paper order.
+
+    One crba, gravity and potential-energy call a sample; symmetrisation, permutation and
+    springs batched.
+    """
     N, n = q.shape
     s = robot.s
     model, data = robot.model, robot.data
-    M = np.empty((N, n, n))
-    gV = np.empty((N, n))
+    Mu = np.empty((N, n, n))
+    gp = np.empty((N, n))
     Vu = np.empty(N)
     Va = np.empty(N) if actuated_potential else None
-    V00 = robot.potential_energy(np.zeros(n))
+    zero = np.zeros(n)
     qu0 = np.zeros(n)
+    config = robot._configuration
+    energy = pin.computePotentialEnergy
+    V00 = float(energy(model, data, config(zero)))
     for k in range(N):
-        qk = np.ascontiguousarray(q[k])
-        qp = robot._configuration(qk)
-        Mu = pin.crba(model, data, qp)
-        M[k] = robot._perm_matrix(np.triu(Mu) + np.triu(Mu, 1).T)
-        gV[k] = robot._potential_gradient(qk, qp)
-        qu0[:s] = qk[:s]
+        qp = config(q[k])
+        Mu[k] = pin.crba(model, data, qp)
+        gp[k] = pin.computeGeneralizedGravity(model, data, qp)
+        qu0[:s] = q[k, :s]
         qu0[s:] = 0.0
-        Vu[k] = robot.potential_energy(qu0) - V00
+        Vu[k] = energy(model, data, config(qu0)) - V00
         if Va is not None:
             qu0[:s] = 0.0
-            qu0[s:] = qk[s:]
-            Va[k] = robot.potential_energy(qu0) - V00
-    return M, gV, Vu, Va
+            qu0[s:] = q[k, s:]
+            Va[k] = energy(model, data, config(qu0)) - V00
+    M = np.triu(Mu) + np.transpose(np.triu(Mu, 1), (0, 2, 1))
+    idx = robot._idx
+    if not robot._identity_order:
+        M = M[:, idx][:, :, idx]
+        gp = gp[:, idx]
+    if robot._has_springs:
+        d = q - robot._rest
+        gp = gp + robot._k * d
+        k_u, k_a = robot._k.copy(), robot._k.copy()
+        k_u[s:], k_a[:s] = 0.0, 0.0
+        Vu = Vu + 0.5 * np.einsum("ni,i,ni->n", d, k_u, d) - 0.5 * float(
+            robot._rest @ (k_u * robot._rest))
+        if Va is not None:
+            Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(
+                robot._rest @ (k_a * robot._rest))
+    return M, gp, Vu, Va
 
 
 def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -538,7 +538,8 @@ class Robot:
     def _configuration(self, q: np.ndarray) -> np.ndarray:
         dq = self._to_tangent(q)
         if self._plain_config:
-            return np.array(dq, dtype=float)
+            # the gather of a permuted order is already a fresh array
+            return dq if dq is not q else np.array(dq, dtype=float)
         return pin.integrate(self.model, self._neutral, dq)
 
     def minimal_coordinates(self, q_pin: Any) -> np.ndarray:

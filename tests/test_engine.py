@@ -388,6 +388,11 @@ CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 
 
 def _case(name, robot):
+    if name == "springs":  # springs with rest positions: V_u, grad V by the batched path
+        xml = pp.models.two_mass_spring()
+        tms = pp.Robot.from_urdf(xml, springs={"spring": (2.0, 0.05), "mass1": (1.0, 0.02)})
+        gains = pp.Gains(ke=1.0, ka=2.0, ku=5.0, KP=1.0, KI=1.0, KD=0.1)
+        return pp.PIDPBC(tms, gains, np.array([0.05, 0.1])), np.array([0.1, -0.1]), {}
     if name == "crane":
         crane = pp.load_model("overhead_crane")
         return pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), np.array([0.3, -0.2, -0.5, 0.4]), {}
@@ -399,7 +404,8 @@ def _case(name, robot):
 
 
 @pytest.mark.parametrize(
-    "name", ["cancel", "no cancel", "static", "sampled", "heavier plant", "noise", "crane"]
+    "name",
+    ["cancel", "no cancel", "static", "sampled", "heavier plant", "noise", "crane", "springs"],
 )
 def test_recorded_diagnostics_match_the_per_sample_methods(robot, name):
     """Every recorded signal against the PIDPBC method that defines it, at every sample;
@@ -431,3 +437,35 @@ def test_the_engine_does_not_import_the_controller_module():
             "print('pidpbc_pin.controller' in sys.modules, 'scipy.integrate' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+# ---------------------------------------------------------------------------- fixed step
+def test_sampled_data_is_one_rk4_integration_per_tick(ctrl):
+    """1 kHz for 1 s with outputs on the ticks: exactly 4 evaluations (one RK4 step) a tick."""
+    tr = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=np.linspace(0.0, 1.0, 101),
+                     control_period=1e-3)
+    assert tr.success and tr.nfev == 4 * 1000, tr.nfev
+
+
+def test_sampled_data_fixed_step_error_is_fourth_order_and_small(ctrl):
+    """T = 4 ms: the default step h = 1 ms and h/2, h/4 against h/8. The error falls as h^4
+    and is far below the O(T) effect of the zero-order hold (test_simulate: ~1e-3)."""
+    t_eval = np.linspace(0.0, 2.0, 21)
+    kw = {"t_final": 2.0, "t_eval": t_eval, "control_period": 4e-3}
+    ref = pp.simulate(ctrl, Q0, max_step=1.25e-4, **kw)
+    errs = [float(np.abs(pp.simulate(ctrl, Q0, max_step=h, **kw).q - ref.q).max())
+            for h in (1e-3, 5e-4, 2.5e-4)]
+    assert errs[0] <= 1e-7, errs
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(10.0 <= r <= 22.0 for r in ratios), (errs, ratios)
+
+
+def test_sampled_data_samples_between_ticks_lie_on_the_motion(ctrl):
+    """A sample inside a tick (partial RK4 step) agrees with a run whose ticks it falls on."""
+    T = 0.01
+    t_mid = np.array([0.255, 0.505])
+    a = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=t_mid, control_period=T)
+    grid = np.union1d(np.arange(0.0, 1.0 + 1e-12, 0.005), t_mid)
+    b = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=grid, control_period=T, max_step=0.005)
+    for ts in t_mid:
+        np.testing.assert_allclose(a.sample(ts).q, b.sample(ts).q, rtol=0, atol=1e-9)

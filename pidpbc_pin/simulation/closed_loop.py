@@ -130,7 +130,6 @@ class ClosedLoop:
         self.held_tau = np.zeros(self.m)
         self.memory: Any = None  # the sampled-data controller's memory between ticks
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
-        self._nan_m = np.full(self.m, np.nan)
         self._init_stop(ctrl)
 
     # ------------------------------------------------------------------ stop condition
@@ -186,19 +185,21 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ controller
     def control(self, c: Any, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray,
-                xi: np.ndarray) -> tuple[np.ndarray, Any]:
-        """(tau, xi_dot); NaN torque, flagged in the monitor, where the law is undefined."""
+                xi: np.ndarray) -> tuple[np.ndarray | None, Any]:
+        """(tau, xi_dot); tau ``None``, flagged in the monitor, where the law is undefined."""
         try:
             tau, xidot = c.control(q, v, xi)
         except GainError as exc:
             self.monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
-            return self._nan_m, None
+            return None, None
         except (PidPbcError, np.linalg.LinAlgError) as exc:
             self.monitor.flag(t, x, f"the controller's torque ({exc})")
-            return self._nan_m, None
-        tau = np.asarray(tau, dtype=float)
+            return None, None
+        if type(tau) is not np.ndarray:
+            tau = np.asarray(tau, dtype=float)
         if not finite(tau):
             self.monitor.flag(t, x, f"the controller's torque ({fmt(tau)})")
+            return None, None
         return tau, xidot
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
@@ -219,7 +220,7 @@ class ClosedLoop:
         else:
             xi = x[self.i_xi:self.i_aux]
             tau, xidot = self.control(c, t, x, q, v, xi)
-            if not finite(tau):
+            if tau is None:
                 out.fill(np.nan)
                 return out
             if self.k:
