@@ -32,8 +32,6 @@ __version__ = "0.1.0"
 # ``import pidpbc_pin`` stays cheap: it imports Pinocchio and NumPy, and never scipy's
 # integrators, yourdfpy, Numba, meshcat or matplotlib (tests/test_package.py checks).
 _LAZY = {
-    "Trajectory": "simulate",
-    "simulate": "simulate",
     "AssumptionReport": "assumptions",
     "AssumptionResult": "assumptions",
     "check_assumptions": "assumptions",
@@ -42,6 +40,13 @@ _LAZY = {
     "Gains": "controller",
     "GainReport": "controller",
     "PIDPBC": "controller",
+    "LQR": "analysis",
+    "Linearization": "analysis",
+    "linearize": "analysis",
+    "Controller": "simulation",
+    "LimitReport": "simulation",
+    "Trajectory": "simulation",
+    "simulate": "simulation",
 }
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
@@ -49,10 +54,14 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "AssumptionReport",
     "AssumptionResult",
     "ConfigurationError",
+    "Controller",
     "EquilibriumError",
     "GainError",
     "GainReport",
     "Gains",
+    "LQR",
+    "LimitReport",
+    "Linearization",
     "NotInClassError",
     "PIDPBC",
     "PidPbcError",
@@ -64,6 +73,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "__version__",
     "bundled_models",
     "check_assumptions",
+    "linearize",
     "load_model",
     "simulate",
 ]

@@ -21,7 +21,9 @@ first kind, so that :math:`\\dot M = C + C^\\top`), the gravity part of :math:`\
 ``pin.computeGeneralizedGravity`` and forward dynamics from ``pin.aba``. Joint springs, which
 URDF cannot describe, are added through the ``springs`` argument.
 
-Pinocchio ignores URDF ``<dynamics damping friction>`` in ``aba``; so does this library.
+Pinocchio ignores URDF ``<dynamics damping friction>`` in ``aba``; so do the model's
+methods. The simulation engine applies the plant's damping explicitly
+(:attr:`Robot.damping_coefficients`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ import functools
 import math
 import os
 import warnings
+import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -184,6 +187,7 @@ class Robot:
         kind_of = dict(zip(self.joint_names, kinds, strict=False))
         self._idx = np.array([model.joints[jid_of[c]].idx_v for c in self.coordinate_names])
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
+        self._inv_idx = np.argsort(self._idx)
         # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
         pa = self._idx[self.s :][:, None]
         pu = self._idx[: self.s][None, :]
@@ -527,11 +531,8 @@ class Robot:
         return arr
 
     def _to_tangent(self, x: np.ndarray) -> np.ndarray:
-        if self._identity_order:
-            return x
-        out = np.empty(self.n)
-        out[self._idx] = x
-        return out
+        # out[idx] = x, as one gather with the inverse permutation (a hot path of simulate)
+        return x if self._identity_order else x[self._inv_idx]
 
     def _from_tangent(self, x: np.ndarray) -> np.ndarray:
         return x if self._identity_order else x[self._idx]
@@ -551,7 +552,8 @@ class Robot:
     def _configuration(self, q: np.ndarray) -> np.ndarray:
         dq = self._to_tangent(q)
         if self._plain_config:
-            return np.array(dq, dtype=float)
+            # the gather of a permuted order is already a fresh array
+            return dq if dq is not q else np.array(dq, dtype=float)
         return pin.integrate(self.model, self._neutral, dq)
 
     def minimal_coordinates(self, q_pin: Any) -> np.ndarray:
@@ -894,6 +896,50 @@ class Robot:
                 joint=jname,
                 link=link,
             )
+
+    # ------------------------------------------------------------------ limits and friction
+    def _urdf_limit(self, attribute: str, from_model: np.ndarray) -> np.ndarray:
+        """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none."""
+        out = np.full(self.n, np.inf)
+        if self._urdf_xml is not None:
+            try:
+                root = ET.fromstring(self._urdf_xml)
+            except ET.ParseError:  # pragma: no cover - parsed once already
+                root = None
+            given: dict[str, float] = {}
+            for joint in [] if root is None else root.findall("joint"):
+                lim = joint.find("limit")
+                if lim is not None and lim.get(attribute) is not None:
+                    try:
+                        given[joint.get("name", "")] = float(lim.get(attribute, ""))
+                    except ValueError:
+                        continue
+            for i, c in enumerate(self.coordinate_names):
+                if c in given and math.isfinite(given[c]):
+                    out[i] = abs(given[c])
+            return out
+        vals = self._from_tangent(np.asarray(from_model, dtype=float))
+        return np.where(np.isfinite(vals) & (np.abs(vals) < 1e300), np.abs(vals), np.inf)
+
+    @property
+    def effort_limits(self) -> np.ndarray:
+        """URDF ``<limit effort>`` per coordinate, (n,) in paper order [N] or [N m].
+
+        ``inf`` where the URDF gives none; unactuated joints often carry ``effort="0"``.
+        """
+        return self._urdf_limit("effort", self.model.effortLimit)
+
+    @property
+    def velocity_limits(self) -> np.ndarray:
+        """URDF ``<limit velocity>`` per coordinate, (n,) in paper order [m/s] or [rad/s];
+        ``inf`` where the URDF gives none."""
+        return self._urdf_limit("velocity", self.model.velocityLimit)
+
+    @property
+    def damping_coefficients(self) -> np.ndarray:
+        """Viscous damping of URDF ``<dynamics damping>`` per coordinate, (n,) in paper order
+        [N s/m] or [N m s/rad] (Pinocchio's ``model.damping``, which ``pin.aba`` ignores)."""
+        return np.array(self._from_tangent(np.asarray(self.model.damping, dtype=float)))
 
     def __repr__(self) -> str:
         return (
