@@ -1,0 +1,559 @@
+"""Certified regions of attraction: the largest sub-level set of a Lyapunov function that
+stays where the conditions behind it hold.
+
+For the PID-PBC of Romero, Donaire, Ortega (2018) the Lyapunov function is eq. tilhd,
+
+.. math::
+
+    H_d(q, \\dot q) = \\tfrac12 \\dot q^\\top M_d(q_u) \\dot q + V_d(q),
+
+with M_d of eq. mdph and V_d of eq. vdph, and along the closed loop
+:math:`\\dot H_d = \\dot U = -\\|y_d\\|^2_{K_P} \\le 0` (eq. dotu, uequhd) wherever the control
+law is defined (A5: det K(q_u) != 0). So every connected component of a sub-level set
+
+.. math::
+
+    \\Omega_c = \\{(q, \\dot q) : H_d(q, \\dot q) \\le c\\}_{\\ni (q^\\star, 0)}
+
+that is compact and lies where M_d > 0 (A7) and det K keeps its sign away from 0 (A5) is
+positively invariant: trajectories starting in it stay in it, and LaSalle's principle
+(Prop. 3 (ii), Prop. 5 under A9) makes them converge to q*. Since M_d > 0 there,
+:math:`H_d \\ge V_d` and the projection of :math:`\\Omega_c` on the configurations is the
+component of :math:`\\{V_d \\le c\\}` around q*. The largest admissible c is therefore
+
+.. math::
+
+    c^\\star = \\min\\Big(\\min_{q \\in B} V_d(q),\\ \\min_{q \\in \\partial D} V_d(q)\\Big),
+
+B the configurations of the domain D where A5 or A7 fails. Taking the minimum over **all**
+of B rather than over the part reachable from q* is conservative. :func:`region_of_attraction`
+estimates both minima on seeded samples (then lowers them by a local minimisation from the
+best samples): **evidence on samples, not a proof**, and the result says on how many.
+
+The same is done for a controller with a quadratic Lyapunov function
+:math:`V(x) = \\tilde x^\\top P \\tilde x` (the LQR baseline): c is the largest level whose
+ellipsoid stays in the domain (closed form) and on whose seeded samples
+:math:`\\dot V = 2\\tilde x^\\top P f(x) < 0` along the nonlinear closed loop.
+"""
+
+from __future__ import annotations
+
+import html
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..assumptions import _check_samples, _check_seed, _resolve_domain, domain_text
+from ..errors import ConfigurationError
+
+__all__ = ["MD_TOLERANCE", "RegionEstimate", "region_of_attraction"]
+
+#: Relative smallest eigenvalue of M_d under which M_d counts as not positive definite.
+MD_TOLERANCE = 1e-9
+
+#: Default relative floor of det K(q_u) / det K(q_u*) inside a certified region.
+DET_MARGIN = 0.05
+
+
+# ---------------------------------------------------------------------------- sample bank
+class _Bank:
+    """Gain-independent quantities of a robot at seeded configurations ``qs`` (N, n):
+    the blocks of M(q_u), V_u(q_u) and V_N(q_u), from which K(q_u), M_d(q_u) and V_d(q) of
+    any gains follow by a few vectorised products (eq. bark0, mdph, vdph)."""
+
+    def __init__(self, robot: Any, qs: np.ndarray) -> None:
+        s, m = robot.s, robot.m
+        N = len(qs)
+        self.qs = qs
+        self.s, self.m = s, m
+        Ms = np.empty((N, robot.n, robot.n))
+        self.Vu = np.empty(N)
+        self.VN = np.empty((N, m))
+        for k, q in enumerate(qs):
+            Ms[k] = robot.mass_matrix(q)
+            self.Vu[k] = robot.unactuated_potential(q[:s]) if s else 0.0
+            self.VN[k] = robot.coupling_potential(q[:s])
+        self.mau = Ms[:, s:, :s]
+        self.maa = Ms[:, s:, s:]
+        self.X = np.linalg.solve(self.maa, self.mau)  # m_aa^-1 m_au, (N, m, s)
+        XT = np.swapaxes(self.X, 1, 2)
+        self.W = np.swapaxes(self.mau, 1, 2) @ self.X  # m_au^T m_aa^-1 m_au, (N, s, s)
+        self.mus = Ms[:, :s, :s] - self.W
+        self.XT = XT
+        self.P1 = np.linalg.inv(self.maa)
+        self.P2 = self.X @ np.linalg.solve(self.mus, XT)  # X mus^-1 X^T, (N, m, m)
+        self.qa = qs[:, s:]
+
+    def gain_det(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
+        """det K(q_u) of eq. bark0 at every sample, (N,)."""
+        K = ke * np.eye(self.m) + KD @ (ka * self.P1 + ku * self.P2)
+        return np.linalg.det(K)
+
+    def inertia_ratio(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
+        """min eig(M_d) / max |eig(M_d)| of eq. mdph at every sample, (N,)."""
+        A = ke * ku * self.mus + ke * ka * self.W + (ka - ku) ** 2 * (self.XT @ KD @ self.X)
+        B = ke * ka * self.mau + ka * (ka - ku) * (KD @ self.X)
+        D = ke * ka * self.maa + ka**2 * KD
+        Md = np.concatenate(
+            [np.concatenate([A, np.swapaxes(B, 1, 2)], axis=2), np.concatenate([B, D], axis=2)],
+            axis=1,
+        )
+        w = np.linalg.eigvalsh(Md)
+        return w[:, 0] / np.maximum(np.abs(w).max(axis=1), 1e-300)
+
+    def potential(
+        self, ke: float, ka: float, ku: float, KI: np.ndarray, qa_star: np.ndarray,
+        VN_star: np.ndarray,
+    ) -> np.ndarray:
+        """V_d(q) of eq. vdph at every sample, (N,)."""
+        w = ka * (self.qa - qa_star) + (ka - ku) * (self.VN - VN_star)
+        return ke * ku * self.Vu + 0.5 * np.einsum("ki,ij,kj->k", w, KI, w)
+
+
+def _boundary_samples(
+    rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, count: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """``count`` seeded configurations on the faces of the box, and the face of each
+    (index 2 i for q_i = lo_i, 2 i + 1 for q_i = hi_i), spread evenly over the faces."""
+    n = len(lo)
+    faces = np.arange(count) % (2 * n)
+    qs = rng.uniform(lo, hi, size=(count, n))
+    i = faces // 2
+    qs[np.arange(count), i] = np.where(faces % 2 == 0, lo[i], hi[i])
+    return qs, faces
+
+
+# ---------------------------------------------------------------------------- result
+@dataclass(frozen=True, repr=False)
+class RegionEstimate:
+    """A certified estimate of the region of attraction: a sub-level set of a Lyapunov
+    function (result of :func:`region_of_attraction`).
+
+    Attributes:
+        controller: description of the controller.
+        lyapunov: the function whose sub-level set it is ("H_d (eq. tilhd)" or
+            "x^T P x (LQR)").
+        level: the certified level c (same units as the Lyapunov function).
+        minimum: its value at the equilibrium, H_d(q*, 0) or 0; the region is empty when
+            ``level <= minimum``.
+        binding: what stops c from growing: ``"A5"`` (det K(q_u) -> 0), ``"A7"`` (M_d loses
+            definiteness), ``"domain"`` (the box's boundary), ``"dV/dt"`` (the LQR's
+            Lyapunov derivative stops being negative) or ``"equilibrium"`` (A7 fails at q*:
+            empty region).
+        binding_q: the configuration (n,) where it binds (paper order).
+        binding_state: the state (2 n,) where it binds (LQR), else ``None``.
+        detail: the binding constraint in words, with numbers.
+        samples: interior samples it rests on; boundary_samples: samples on the box's faces.
+        seed: their seed; domain: the box (lower, upper).
+        fraction: fraction of the interior samples, at rest, that lie in the region.
+        extent: (lower, upper) per coordinate of those samples (``None`` if there are none).
+        coordinate_names: the coordinate order.
+    """
+
+    controller: str
+    lyapunov: str
+    level: float
+    minimum: float
+    binding: str
+    binding_q: np.ndarray
+    binding_state: np.ndarray | None
+    detail: str
+    samples: int
+    boundary_samples: int
+    seed: int
+    domain: tuple[np.ndarray, np.ndarray]
+    fraction: float
+    extent: tuple[np.ndarray, np.ndarray] | None
+    coordinate_names: tuple[str, ...]
+    _member: Callable[[np.ndarray, np.ndarray], bool] = field(compare=False)
+    _draw: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray] | None] = field(
+        compare=False
+    )
+
+    @property
+    def empty(self) -> bool:
+        """No state but the equilibrium is certified."""
+        return not self.level > self.minimum
+
+    def contains(self, q: Any, v: Any = None) -> bool:
+        """Whether the state (q, v) (v = 0 by default) lies in the certified region.
+
+        Conservative: for the PID-PBC it tests ``H_d(q, v) <= level`` **and** that the
+        segment from q* to q stays (at 24 points) where ``V_d <= level``, A5 and A7 hold, so
+        that (q, v) is joined to (q*, 0) inside the sub-level set (at rest along the
+        segment, then v scaled up from 0): a state of another component of the sub-level
+        set is never reported inside.
+        """
+        n = len(self.coordinate_names)
+        q = np.asarray(q, dtype=float).reshape(-1)
+        v = np.zeros(n) if v is None else np.asarray(v, dtype=float).reshape(-1)
+        if q.shape != (n,) or v.shape != (n,):
+            raise ConfigurationError(
+                f"contains(q, v) needs q and v of shape ({n},) (coordinates "
+                f"{self.coordinate_names}); got {q.shape} and {v.shape}"
+            )
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or self.empty:
+            return False
+        lo, hi = self.domain
+        if np.any(q < lo) or np.any(q > hi):
+            return False
+        return bool(self._member(q, v))
+
+    def sample(self, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``count`` seeded states (q (count, n), v (count, n)) inside the region, drawn by
+        rejection from the domain (configurations) and inside the kinetic-energy ellipsoid
+        left at each (velocities); every one passes :meth:`contains`."""
+        count = _check_samples(count)
+        rng = np.random.default_rng(_check_seed(seed))
+        if self.empty:
+            raise ConfigurationError("the certified region is empty: nothing to sample")
+        qs, vs = [], []
+        tries = 0
+        while len(qs) < count:
+            tries += 1
+            if tries > 200 * count + 2000:
+                raise ConfigurationError(
+                    f"could not draw {count} states in the region by rejection after "
+                    f"{tries} tries (it fills {self.fraction:.2%} of the domain); narrow the "
+                    "domain around q*"
+                )
+            got = self._draw(rng)
+            if got is not None and self.contains(*got):
+                qs.append(got[0])
+                vs.append(got[1])
+        return np.array(qs), np.array(vs)
+
+    # -------------------------------------------------------------- presentation
+    def _lines(self) -> list[str]:
+        names = self.coordinate_names
+        lines = [
+            f"Certified region of attraction of {self.controller}",
+            f"  {{{self.lyapunov} <= {self.level:.6g}}} around the equilibrium "
+            f"(where it is {self.minimum:.6g})",
+        ]
+        if self.empty:
+            lines.append("  EMPTY: no level above the equilibrium's value is certified")
+        lines.append(
+            f"  bound by {self.binding} at q = "
+            + np.array2string(self.binding_q, precision=4, separator=", ")
+            + f": {self.detail}"
+        )
+        if self.extent is not None:
+            lines.append(
+                "  at rest it reaches " + domain_text(names, self.extent)
+                + f" ({self.fraction:.1%} of the domain's samples)"
+            )
+        lines.append(
+            f"Evidence on {self.samples} seeded samples and {self.boundary_samples} samples of "
+            f"the boundary (seed {self.seed}) of the domain {domain_text(names, self.domain)};"
+            " not a proof."
+        )
+        return lines
+
+    def __str__(self) -> str:
+        return "\n".join(self._lines())
+
+    def __repr__(self) -> str:
+        return (
+            f"RegionEstimate({self.controller}, level={self.level:.6g}, "
+            f"binding={self.binding!r}, fraction={self.fraction:.3g}, samples={self.samples})"
+        )
+
+    def _repr_html_(self) -> str:
+        lines = self._lines()
+        body = "".join(f"<li>{html.escape(x.strip())}</li>" for x in lines[1:-1])
+        return (
+            f"<div class='pidpbc-region'><p>{html.escape(lines[0])}</p><ul>{body}</ul>"
+            f"<p><em>{html.escape(lines[-1])}</em></p></div>"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary."""
+        lo, hi = self.domain
+
+        def vec(x: np.ndarray | None) -> list[float] | None:
+            return None if x is None else [float(v) for v in x]
+
+        return {
+            "controller": self.controller,
+            "lyapunov": self.lyapunov,
+            "level": float(self.level),
+            "minimum": float(self.minimum),
+            "empty": self.empty,
+            "binding": self.binding,
+            "binding_q": vec(self.binding_q),
+            "binding_state": vec(self.binding_state),
+            "detail": self.detail,
+            "samples": self.samples,
+            "boundary_samples": self.boundary_samples,
+            "seed": self.seed,
+            "domain": {"lower": vec(lo), "upper": vec(hi)},
+            "fraction": float(self.fraction),
+            "extent": None if self.extent is None else {
+                "lower": vec(self.extent[0]), "upper": vec(self.extent[1])
+            },
+            "coordinates": list(self.coordinate_names),
+        }
+
+
+# ---------------------------------------------------------------------------- PID-PBC
+class _PidpbcLevel:
+    """Evaluation of the PID-PBC conditions and H_d for one controller (exact values, one
+    configuration at a time, for refinement and membership)."""
+
+    def __init__(self, ctrl: Any, det_margin: float) -> None:
+        self.ctrl = ctrl
+        self.det_star = ctrl.det_gain(ctrl.q_star)
+        self.det_margin = det_margin
+
+    def det_ratio(self, q: np.ndarray) -> float:
+        return self.ctrl.det_gain(q) / self.det_star
+
+    def md_ratio(self, q: np.ndarray) -> float:
+        w = np.linalg.eigvalsh(self.ctrl.desired_inertia(q))
+        return float(w[0] / max(abs(w).max(), 1e-300))
+
+    def good(self, q: np.ndarray) -> bool:
+        return self.det_ratio(q) > self.det_margin and self.md_ratio(q) > MD_TOLERANCE
+
+
+def _gains_at(ctrl: Any) -> tuple[float, float, float, np.ndarray, np.ndarray]:
+    g = ctrl.gains
+    return g.ke, g.ka, g.ku, ctrl.KI, ctrl.KD
+
+
+def _refine_boundary(
+    ctrl: Any, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, face: int
+) -> np.ndarray:
+    """Minimise V_d over one face of the box from a sample on it (L-BFGS-B)."""
+    from scipy.optimize import minimize
+
+    i = face // 2
+    free = np.array([j for j in range(len(lo)) if j != i], dtype=int)
+    if free.size == 0:
+        return q0
+
+    def full(x: np.ndarray) -> np.ndarray:
+        q = q0.copy()
+        q[free] = x
+        return q
+
+    res = minimize(
+        lambda x: ctrl.desired_potential(full(x)), q0[free], method="L-BFGS-B",
+        bounds=list(zip(lo[free], hi[free], strict=True)), options={"maxiter": 60},
+    )
+    return full(np.asarray(res.x))
+
+
+def _refine_bad(
+    lev: _PidpbcLevel, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, which: str
+) -> np.ndarray:
+    """Minimise V_d over the set where ``which`` (A5 or A7) fails, from a sample in it
+    (SLSQP); returns q0 when the minimiser leaves the set."""
+    from scipy.optimize import minimize
+
+    ctrl = lev.ctrl
+    if which == "A5":
+        def cons(q: np.ndarray) -> float:
+            return lev.det_margin - lev.det_ratio(q)
+    else:
+        def cons(q: np.ndarray) -> float:
+            return MD_TOLERANCE - lev.md_ratio(q)
+
+    try:
+        res = minimize(
+            ctrl.desired_potential, q0, method="SLSQP",
+            bounds=list(zip(lo, hi, strict=True)),
+            constraints=[{"type": "ineq", "fun": cons}], options={"maxiter": 60},
+        )
+    except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
+        return q0
+    q = np.clip(np.asarray(res.x), lo, hi)
+    return q if cons(q) >= 0 else q0
+
+
+def _pidpbc_region(
+    ctrl: Any, box: tuple[np.ndarray, np.ndarray], samples: int, seed: int,
+    det_margin: float, refine: bool,
+) -> RegionEstimate:
+    """:func:`region_of_attraction` for a PID-PBC (see the module docstring)."""
+    robot = ctrl.robot
+    lo, hi = box
+    n, s = robot.n, robot.s
+    rng = np.random.default_rng(seed)
+    qs = rng.uniform(lo, hi, size=(samples, n))
+    nb = max(4 * n, samples // 4)
+    qb, faces = _boundary_samples(rng, lo, hi, nb)
+    ke, ka, ku, KI, KD = _gains_at(ctrl)
+    qa_star, VN_star = ctrl.q_star[s:], ctrl._VN_star
+    lev = _PidpbcLevel(ctrl, det_margin)
+    Vd_star = ctrl.desired_potential(ctrl.q_star)
+
+    inner, outer = _Bank(robot, qs), _Bank(robot, qb)
+    det_r = inner.gain_det(ke, ka, ku, KD) / lev.det_star
+    md_r = inner.inertia_ratio(ke, ka, ku, KD)
+    Vd = inner.potential(ke, ka, ku, KI, qa_star, VN_star)
+    Vb = outer.potential(ke, ka, ku, KI, qa_star, VN_star)
+
+    candidates: list[tuple[float, str, np.ndarray, str]] = []
+    if not lev.good(ctrl.q_star) or not _hessian_ok(ctrl):
+        candidates.append((Vd_star, "equilibrium", ctrl.q_star.copy(),
+                           "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not "
+                           "positive definite)"))
+    for name, bad, what in (
+        ("A5", det_r <= det_margin, f"det K(q_u)/det K(q_u*) falls to {det_margin:g}"),
+        ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
+    ):
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[np.argmin(Vd[bad])])
+            q = qs[k]
+            if refine:
+                qr = _refine_bad(lev, lo, hi, q, name)
+                if ctrl.desired_potential(qr) < Vd[k]:
+                    q = qr
+            candidates.append((ctrl.desired_potential(q), name, q, what))
+    order = np.argsort(Vb)
+    for k in order[: 2 if refine else 1]:
+        q = qb[k]
+        if refine:
+            qr = _refine_boundary(ctrl, lo, hi, q, int(faces[k]))
+            if ctrl.desired_potential(qr) < Vb[k]:
+                q = qr
+        i = int(faces[k]) // 2
+        side = "lower" if faces[k] % 2 == 0 else "upper"
+        candidates.append((ctrl.desired_potential(q), "domain", q,
+                           f"V_d reaches the level on the {side} face "
+                           f"{robot.coordinate_names[i]} = {q[i]:.4g} of the domain"))
+    level, binding, where, what = min(candidates, key=lambda c: c[0])
+    level = max(level, Vd_star)
+
+    def member(q: np.ndarray, v: np.ndarray) -> bool:
+        if not lev.good(q) or ctrl.lyapunov(q, v) > level:
+            return False
+        for t in np.linspace(0.0, 1.0, 25)[1:-1]:
+            p = ctrl.q_star + t * (q - ctrl.q_star)
+            if ctrl.desired_potential(p) > level or not lev.good(p):
+                return False
+        return True
+
+    def draw(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+        q = g.uniform(lo, hi)
+        gap = level - ctrl.desired_potential(q)
+        if gap <= 0:
+            return None
+        Md = ctrl.desired_inertia(q)
+        try:
+            L = np.linalg.cholesky(Md)
+        except np.linalg.LinAlgError:
+            return None
+        d = g.standard_normal(n)
+        d /= np.linalg.norm(d)
+        r = g.uniform(0.0, 1.0)
+        v = np.linalg.solve(L.T, d) * r * np.sqrt(2.0 * gap)
+        return q, v
+
+    inside = [q for q, vd, ok in zip(qs, Vd, (det_r > det_margin) & (md_r > MD_TOLERANCE),
+                                     strict=True) if ok and vd <= level and member(q, 0 * q)]
+    extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if inside else None
+    return RegionEstimate(
+        controller=repr(ctrl), lyapunov="H_d (eq. tilhd)", level=float(level),
+        minimum=float(Vd_star), binding=binding, binding_q=np.asarray(where, dtype=float),
+        binding_state=None, detail=what, samples=samples, boundary_samples=nb, seed=seed,
+        domain=box, fraction=len(inside) / samples, extent=extent,
+        coordinate_names=robot.coordinate_names, _member=member, _draw=draw,
+    )
+
+
+def _hessian_ok(ctrl: Any) -> bool:
+    """The Hessian of V_d at q* (A7's isolated minimum, see PIDPBC.check_gains) is > 0."""
+    robot = ctrl.robot
+    g, s, m = ctrl.gains, robot.s, robot.m
+    X = robot.coupling_matrix(ctrl.q_star)
+    J = np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(m)])
+    H = J.T @ ctrl.KI @ J
+    H[:s, :s] += g.ke * g.ku * robot.potential_hessian(ctrl.q_star)[:s, :s]
+    w = np.linalg.eigvalsh(H)
+    return bool(w[0] > 1e-12 * max(abs(w[-1]), 1e-300))
+
+
+# ---------------------------------------------------------------------------- entry point
+def region_of_attraction(
+    ctrl: Any,
+    domain: Any = None,
+    samples: int = 2048,
+    seed: int = 0,
+    *,
+    det_margin: float = DET_MARGIN,
+    refine: bool = True,
+) -> RegionEstimate:
+    """Certified region of attraction of a controller: the largest sub-level set of its
+    Lyapunov function that lies in ``domain`` where the conditions behind it hold.
+
+    * **PID-PBC** (:class:`~pidpbc_pin.PIDPBC`, exact derivative): the connected component
+      around (q*, 0) of :math:`\\{H_d \\le c\\}` (eq. tilhd), with c the smallest value of V_d
+      (eq. vdph) over the samples where A5 fails (:math:`\\det K(q_u)/\\det K(q_u^\\star) \\le`
+      ``det_margin``, a floor that keeps the law far from singular) or A7 fails
+      (:math:`M_d(q_u)` not positive definite, smallest eigenvalue under
+      :data:`MD_TOLERANCE` of the largest), and over samples of the domain's boundary. The
+      binding samples are refined by a local minimisation of V_d over the failing set or the
+      face (L-BFGS-B, SLSQP), which can only lower c. If A7 fails at q* itself the region
+      is empty. Inside, :math:`\\dot H_d = -\\|y_d\\|^2_{K_P} \\le 0` (eq. dotu): the set is
+      invariant and bounded, and the trajectories converge to q* by LaSalle's principle when
+      y_d is detectable (Prop. 3 (ii); Prop. 5 under A9).
+    * **A controller with a quadratic Lyapunov function** (the ``LQR`` baseline): see
+      :func:`_quadratic_region`.
+
+    Args:
+        ctrl: the controller.
+        domain: configuration box, as for :func:`~pidpbc_pin.check_assumptions` (``None``:
+            the robot's default domain; a dict joint -> (lower, upper); or a pair of arrays).
+            It must contain q*.
+        samples: interior samples (seeded, uniform in the box); a quarter as many more are
+            drawn on its faces.
+        seed: seed of the samples.
+        det_margin: floor of det K(q_u)/det K(q_u*) (PID-PBC only), in (0, 1).
+        refine: lower the binding samples' level by local minimisation (recommended).
+
+    Returns:
+        A :class:`RegionEstimate` (``level``, ``contains(q, v)``, ``binding``, ``binding_q``,
+        ``sample``, text and HTML summaries): evidence on samples, not a proof.
+
+    Raises:
+        ConfigurationError: a filtered-derivative PID-PBC (which has no H_d: its dynamic
+            filter adds a state), a controller without a Lyapunov function, q* outside the
+            domain, bad ``samples``, ``seed`` or ``det_margin``.
+    """
+    samples = _check_samples(samples)
+    seed = _check_seed(seed)
+    if not (isinstance(det_margin, (int, float)) and 0.0 < float(det_margin) < 1.0):
+        raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
+    from ..controller import PIDPBC
+
+    robot = getattr(ctrl, "robot", None)
+    if robot is None:
+        raise ConfigurationError(
+            f"region_of_attraction needs a pidpbc_pin controller (PIDPBC or LQR), got "
+            f"{type(ctrl).__name__}"
+        )
+    box = _resolve_domain(robot, domain)
+    q_star = np.asarray(ctrl.q_star, dtype=float)
+    if np.any(q_star < box[0]) or np.any(q_star > box[1]):
+        raise ConfigurationError(
+            "the domain must contain the equilibrium q* = "
+            + np.array2string(q_star, precision=4, separator=", ") + "; it is "
+            + domain_text(robot.coordinate_names, box)
+        )
+    if isinstance(ctrl, PIDPBC):
+        if ctrl.derivative != "exact":
+            raise ConfigurationError(
+                "region_of_attraction needs the exact derivative (derivative='exact'): with "
+                "the filtered derivative of eq. appdif the filter state z2 enters the loop and "
+                "H_d is no longer its Lyapunov function"
+            )
+        return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine))
+    raise ConfigurationError(
+        f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "
+        "it takes a PIDPBC (H_d) or an LQR (x^T P x)"
+    )
