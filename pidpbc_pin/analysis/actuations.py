@@ -1,0 +1,347 @@
+"""Which choices of actuated joints put a robot in the class of Romero et al. 2018?
+
+:func:`find_actuations` runs the checker (:func:`~pidpbc_pin.check_assumptions`, A1-A4, A6,
+A8, A9) on every admissible set of actuated joints of one mechanism and tabulates the
+verdicts: the in-class choices, and for the others the first failed assumption with its
+residual and worst configuration.
+"""
+
+from __future__ import annotations
+
+import html
+import itertools
+import math
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import ActuationError, ConfigurationError, PidPbcError
+
+__all__ = ["MAX_SUBSETS", "ActuationChoice", "ActuationTable", "find_actuations"]
+
+#: Largest number of actuation subsets :func:`find_actuations` checks in one call.
+MAX_SUBSETS = 4096
+
+
+@dataclass(frozen=True)
+class ActuationChoice:
+    """One set of actuated joints and the checker's verdict on it.
+
+    Attributes:
+        actuated: the actuated joints, in tree order.
+        coordinate_names: the resulting order q = (q_u, q_a).
+        in_class: A1-A4 and A6 hold on the samples.
+        failed: names of the assumptions that fail (A8 and A9 included), in order.
+        first_failure: the first of A1-A4, A6 that fails, or ``None`` when in class.
+        residual, tolerance: of ``first_failure`` (``nan`` when in class).
+        worst_q: configuration where ``first_failure`` is worst (``None`` if structural or
+            in class).
+        message: the checker's message on ``first_failure`` (or on A8 and A9 when in class).
+        report: the full :class:`~pidpbc_pin.AssumptionReport` (``None`` if the robot could
+            not be built with this choice; ``message`` then says why).
+    """
+
+    actuated: tuple[str, ...]
+    coordinate_names: tuple[str, ...]
+    in_class: bool
+    failed: tuple[str, ...]
+    first_failure: str | None
+    residual: float
+    tolerance: float
+    worst_q: np.ndarray | None
+    message: str
+    report: Any
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary (without the full report)."""
+        return {
+            "actuated": list(self.actuated),
+            "coordinates": list(self.coordinate_names),
+            "in_class": self.in_class,
+            "failed": list(self.failed),
+            "first_failure": self.first_failure,
+            "residual": None if math.isnan(self.residual) else float(self.residual),
+            "tolerance": None if math.isnan(self.tolerance) else float(self.tolerance),
+            "worst_q": None if self.worst_q is None else [float(x) for x in self.worst_q],
+            "message": self.message,
+        }
+
+
+@dataclass(frozen=True, repr=False)
+class ActuationTable:
+    """Result of :func:`find_actuations`: one :class:`ActuationChoice` per subset, in order
+    of size then tree order.
+
+    Attributes:
+        robot_name: the robot.
+        joints: its movable joints, tree order.
+        candidates: the joints that were allowed to be actuated.
+        max_actuated: largest subset size tried.
+        samples, seed: of every checker run (the default domain of each choice, or
+            ``domain``).
+        choices: the rows.
+    """
+
+    robot_name: str
+    joints: tuple[str, ...]
+    candidates: tuple[str, ...]
+    max_actuated: int
+    samples: int
+    seed: int
+    choices: tuple[ActuationChoice, ...]
+
+    def __iter__(self) -> Iterator[ActuationChoice]:
+        return iter(self.choices)
+
+    def __len__(self) -> int:
+        return len(self.choices)
+
+    @property
+    def in_class(self) -> list[ActuationChoice]:
+        """The choices that put the robot in the class."""
+        return [c for c in self.choices if c.in_class]
+
+    def __repr__(self) -> str:
+        return (
+            f"ActuationTable({self.robot_name!r}, {len(self.choices)} subsets, "
+            f"{len(self.in_class)} in class, samples={self.samples}, seed={self.seed})"
+        )
+
+    def _rows(self) -> list[tuple[str, str, str, str]]:
+        rows = []
+        for c in self.choices:
+            if c.in_class:
+                extra = ", ".join(
+                    f"{a} {'yes' if c.report[a].holds else 'no'}" for a in ("A8", "A9")
+                )
+                rows.append((", ".join(c.actuated), "yes", "-", extra))
+            elif c.report is None:
+                rows.append((", ".join(c.actuated), "no", "-", c.message))
+            else:
+                where = (
+                    "" if c.worst_q is None
+                    else " at q = " + np.array2string(c.worst_q, precision=3, separator=", ")
+                )
+                rows.append((
+                    ", ".join(c.actuated), "no",
+                    f"{c.first_failure}: {c.residual:.3g} > {c.tolerance:.3g}",
+                    c.message + where,
+                ))
+        return rows
+
+    def _header(self) -> str:
+        return (
+            f"Actuation choices of {self.robot_name!r}: {len(self.joints)} movable joints "
+            f"({', '.join(self.joints)}), subsets of 1 to {self.max_actuated} of "
+            f"{', '.join(self.candidates)}"
+        )
+
+    def _footer(self) -> str:
+        return (
+            f"{len(self.choices)} subsets checked, {len(self.in_class)} in the class "
+            f"(A1-A4, A6). Evidence on {self.samples} seeded samples (seed {self.seed}) per "
+            "choice; not a proof."
+        )
+
+    def __str__(self) -> str:
+        rows = self._rows()
+        width = max([len("actuated")] + [len(r[0]) for r in rows])
+        fw = max([len("first failure")] + [len(r[2]) for r in rows])
+        lines = [self._header(), f"  {'actuated':<{width}}  in class  {'first failure':<{fw}}"
+                 "  details"]
+        lines += [f"  {a:<{width}}  {b:<8}  {c:<{fw}}  {d}" for a, b, c, d in rows]
+        return "\n".join(lines + ["", self._footer()])
+
+    def _repr_html_(self) -> str:
+        esc = html.escape
+        body = "".join(
+            f"<tr><td>{esc(a)}</td><td style='color:{'#1a7f37' if b == 'yes' else '#cf222e'}'>"
+            f"{b}</td><td>{esc(c)}</td><td>{esc(d)}</td></tr>"
+            for a, b, c, d in self._rows()
+        )
+        return (
+            f"<div class='pidpbc-actuations'><p>{esc(self._header())}</p><table><thead><tr>"
+            "<th>actuated</th><th>in class</th><th>first failure</th><th>details</th></tr>"
+            f"</thead><tbody>{body}</tbody></table><p>{esc(self._footer())}</p></div>"
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary."""
+        return {
+            "robot": self.robot_name,
+            "joints": list(self.joints),
+            "candidates": list(self.candidates),
+            "max_actuated": self.max_actuated,
+            "samples": self.samples,
+            "seed": self.seed,
+            "in_class": [list(c.actuated) for c in self.in_class],
+            "choices": [c.to_dict() for c in self.choices],
+        }
+
+
+def subset_count(joints: int, max_actuated: int) -> int:
+    """Number of actuation subsets of 1 to ``max_actuated`` of ``joints`` joints:
+    :math:`\\sum_{k=1}^{K} \\binom{n}{k}`."""
+    return sum(math.comb(joints, k) for k in range(1, max_actuated + 1))
+
+
+def _base_robot(urdf_or_robot: Any) -> Any:
+    """A Robot of the mechanism (with any actuation) from a Robot, a bundled model name, a
+    URDF path or an XML string."""
+    from ..models import bundled_models, load_model
+    from ..robot import Robot
+
+    if isinstance(urdf_or_robot, Robot):
+        return urdf_or_robot
+    if isinstance(urdf_or_robot, os.PathLike):
+        urdf_or_robot = os.fspath(urdf_or_robot)
+    if not isinstance(urdf_or_robot, str):
+        raise ConfigurationError(
+            "find_actuations takes a pidpbc_pin.Robot, a bundled model name, a URDF path or "
+            f"an XML string; got {type(urdf_or_robot).__name__}"
+        )
+    if urdf_or_robot in bundled_models() and not os.path.exists(urdf_or_robot):
+        return load_model(urdf_or_robot)
+    try:
+        Robot.from_urdf(urdf_or_robot, [])
+    except ActuationError as exc:  # an empty actuation lists the movable joints
+        joints = exc.valid_joints
+    else:  # pragma: no cover - an empty actuated set is always refused
+        joints = ()
+    if len(joints) < 2:
+        raise ConfigurationError(
+            f"the robot has {len(joints)} movable joint(s): an underactuated choice needs at "
+            "least one actuated and one unactuated joint"
+        )
+    return Robot.from_urdf(urdf_or_robot, [joints[0]])
+
+
+def _with_actuation(base: Any, actuated: Sequence[str]) -> Any:
+    import pinocchio as pin
+
+    from ..robot import Robot
+
+    return Robot(
+        pin.Model(base.model), list(actuated), gravity=base.gravity, springs=base.springs,
+        urdf_xml=base.urdf_xml, package_dirs=getattr(base, "_package_dirs", ()),
+        name=base.name, source=base.source,
+    )
+
+
+def _choice(base: Any, actuated: tuple[str, ...], samples: int, seed: int,
+            domain: Any) -> ActuationChoice:
+    from ..assumptions import IN_CLASS, check_assumptions
+
+    nan = float("nan")
+    try:
+        robot = _with_actuation(base, actuated)
+        report = check_assumptions(robot, samples=samples, seed=seed, domain=domain)
+    except PidPbcError as exc:
+        if isinstance(exc, ConfigurationError) and domain is not None:
+            raise
+        return ActuationChoice(actuated, (), False, (), None, nan, nan, None, str(exc), None)
+    failed = tuple(r.name for r in report.failed())
+    first = next((report[a] for a in IN_CLASS if not report[a].holds), None)
+    if first is None:
+        msg = "; ".join(f"{a}: {report[a].message}" for a in ("A8", "A9"))
+        return ActuationChoice(actuated, robot.coordinate_names, True, failed, None, nan, nan,
+                               None, msg, report)
+    return ActuationChoice(
+        actuated, robot.coordinate_names, False, failed, first.name, first.residual,
+        first.tolerance, first.worst_q, first.message, report,
+    )
+
+
+def find_actuations(
+    urdf_or_robot: Any,
+    max_actuated: int | None = None,
+    samples: int = 64,
+    seed: int = 0,
+    *,
+    candidates: Sequence[str] | None = None,
+    domain: Mapping[str, Any] | None = None,
+) -> ActuationTable:
+    """Check every admissible set of actuated joints of a mechanism against the class.
+
+    The subsets are all sets of 1 to ``max_actuated`` joints taken from ``candidates`` (the
+    movable joints; fixed joints are merged by Pinocchio and never counted), never all of
+    the robot's joints (that would be fully actuated). Each is checked by
+    :func:`~pidpbc_pin.check_assumptions` with the same ``samples`` and ``seed``.
+
+    **Cost.** With c candidate joints and K = ``max_actuated`` the number of subsets is
+    :math:`N = \\sum_{k=1}^{K} \\binom{c}{k}` (:func:`subset_count`; :math:`2^c - 2` for all
+    of them when every joint is a candidate), and each costs one checker run, which grows
+    linearly with ``samples`` and about quadratically with the number of joints n (its
+    Pinocchio derivative calls are O(n) each, times n coordinates). So the total is about
+    :math:`N \\cdot \\text{samples} \\cdot n^2`, exponential in c: it is capped at
+    :data:`MAX_SUBSETS` subsets.
+
+    Args:
+        urdf_or_robot: a :class:`~pidpbc_pin.Robot` (its gravity and springs are kept), the
+            name of a bundled model, a URDF path or an XML string.
+        max_actuated: largest number of actuated joints (1 to n - 1; default n - 1).
+        samples, seed: of each checker run.
+        candidates: joints allowed to be actuated (default: every movable joint).
+        domain: sampling box per joint name, ``{joint: (lower, upper)}`` (a dict, so that it
+            means the same for every coordinate order); default: each choice's default
+            domain.
+
+    Returns:
+        An :class:`ActuationTable` (text, HTML in Jupyter, ``to_dict``); its ``in_class``
+        lists the choices in the class.
+
+    Raises:
+        ConfigurationError: more than :data:`MAX_SUBSETS` subsets (the message gives the
+            count and how to narrow it), a bad ``max_actuated``, ``candidates`` or
+            ``domain``, fewer than two movable joints.
+    """
+    from ..assumptions import _check_samples, _check_seed
+
+    samples = _check_samples(samples)
+    seed = _check_seed(seed)
+    base = _base_robot(urdf_or_robot)
+    joints = tuple(base.joint_names)
+    n = len(joints)
+    if candidates is None:
+        cand = joints
+    else:
+        if isinstance(candidates, str):
+            candidates = [candidates]
+        unknown = [j for j in candidates if j not in joints]
+        if unknown or not candidates:
+            raise ConfigurationError(
+                f"candidates must be movable joints of {base.name!r}, got {list(candidates)!r}; "
+                "its movable joints are: " + ", ".join(joints)
+            )
+        cand = tuple(j for j in joints if j in set(candidates))
+    top = min(len(cand), n - 1)
+    if max_actuated is None:
+        max_actuated = top
+    if (isinstance(max_actuated, bool) or not isinstance(max_actuated, (int, np.integer))
+            or not 1 <= max_actuated <= top):
+        raise ConfigurationError(
+            f"max_actuated must be an integer from 1 to {top} ({n} movable joints, "
+            f"{len(cand)} candidates, never all joints actuated), got {max_actuated!r}"
+        )
+    if domain is not None and not isinstance(domain, Mapping):
+        raise ConfigurationError(
+            "domain must be a dict {joint: (lower, upper)} (its meaning must not depend on "
+            f"the coordinate order, which changes with the actuation); got {domain!r}"
+        )
+    count = subset_count(len(cand), int(max_actuated))
+    if count > MAX_SUBSETS:
+        fits = max(k for k in range(1, top + 1) if subset_count(len(cand), k) <= MAX_SUBSETS)
+        raise ConfigurationError(
+            f"{len(cand)} candidate joints with up to {max_actuated} actuated give {count} "
+            f"subsets, more than the cap of {MAX_SUBSETS}: pass max_actuated={fits} "
+            f"({subset_count(len(cand), fits)} subsets) or fewer candidates=[...]"
+        )
+    choices = tuple(
+        _choice(base, subset, samples, seed, domain)
+        for k in range(1, int(max_actuated) + 1)
+        for subset in itertools.combinations(cand, k)
+    )
+    return ActuationTable(base.name, joints, cand, int(max_actuated), samples, seed, choices)
