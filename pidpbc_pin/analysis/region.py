@@ -53,6 +53,9 @@ __all__ = ["MD_TOLERANCE", "RegionEstimate", "region_of_attraction"]
 #: Relative smallest eigenvalue of M_d under which M_d counts as not positive definite.
 MD_TOLERANCE = 1e-9
 
+#: Points of the segment from q* to q that :meth:`RegionEstimate.contains` checks.
+SEGMENT_POINTS = 24
+
 #: Default relative floor of det K(q_u) / det K(q_u*) inside a certified region.
 DET_MARGIN = 0.05
 
@@ -181,10 +184,10 @@ class RegionEstimate:
         """Whether the state (q, v) (v = 0 by default) lies in the certified region.
 
         Conservative: for the PID-PBC it tests ``H_d(q, v) <= level`` **and** that the
-        segment from q* to q stays (at 24 points) where ``V_d <= level``, A5 and A7 hold, so
-        that (q, v) is joined to (q*, 0) inside the sub-level set (at rest along the
-        segment, then v scaled up from 0): a state of another component of the sub-level
-        set is never reported inside.
+        segment from q* to q stays (at :data:`SEGMENT_POINTS` points) where
+        ``V_d <= level``, A5 and A7 hold, so that (q, v) is joined to (q*, 0) inside the
+        sub-level set (at rest along the segment, then v scaled up from 0): a state of
+        another component of the sub-level set is never reported inside.
         """
         n = len(self.coordinate_names)
         q = np.asarray(q, dtype=float).reshape(-1)
@@ -432,11 +435,8 @@ def _pidpbc_region(
     def member(q: np.ndarray, v: np.ndarray) -> bool:
         if not lev.good(q) or ctrl.lyapunov(q, v) > level:
             return False
-        for t in np.linspace(0.0, 1.0, 25)[1:-1]:
-            p = ctrl.q_star + t * (q - ctrl.q_star)
-            if ctrl.desired_potential(p) > level or not lev.good(p):
-                return False
-        return True
+        points, Vd_seg = _segment_potential(ctrl, q, SEGMENT_POINTS)
+        return bool(np.all(Vd_seg <= level) and all(lev.good(p) for p in points))
 
     def draw(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
         q = g.uniform(lo, hi)
@@ -464,6 +464,34 @@ def _pidpbc_region(
         domain=box, fraction=len(inside) / samples, extent=extent,
         coordinate_names=robot.coordinate_names, _member=member, _draw=draw,
     )
+
+
+def _segment_potential(ctrl: Any, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """V_d at the k - 1 interior points t = j/k of the segment from q* to q, (k - 1, n) and
+    (k - 1,).
+
+    V_N along the segment is integrated from q_u* (path independent under A6):
+    :math:`V_N(p_u(t)) = V_N(q_u^\\star) + \\int_0^t m_{aa}^{-1} m_{au}(p_u(\\tau))
+    (q_u - q_u^\\star)\\,d\\tau`, by 4-point Gauss-Legendre on each of the k pieces (4 (k - 1)
+    mass matrices instead of a quadrature from 0 at every point).
+    """
+    robot = ctrl.robot
+    s = robot.s
+    g = ctrl.gains
+    dq = q - ctrl.q_star
+    nodes, weights = np.polynomial.legendre.leggauss(4)
+    VN = np.array(ctrl._VN_star, dtype=float)
+    points, values = [], []
+    for j in range(1, k):
+        a, b = (j - 1) / k, j / k
+        for x, w in zip(nodes, weights, strict=True):
+            t = a + (b - a) * (x + 1.0) / 2.0
+            VN = VN + (b - a) / 2.0 * w * (robot.coupling_matrix(ctrl.q_star + t * dq) @ dq[:s])
+        p = ctrl.q_star + (j / k) * dq
+        wv = g.ka * (p[s:] - ctrl.q_star[s:]) + (g.ka - g.ku) * (VN - ctrl._VN_star)
+        points.append(p)
+        values.append(g.ke * g.ku * robot.unactuated_potential(p[:s]) + 0.5 * wv @ ctrl.KI @ wv)
+    return np.array(points), np.array(values)
 
 
 def _hessian_ok(ctrl: Any) -> bool:
