@@ -44,6 +44,9 @@ _LAZY = {
     "Gains": "controller",
     "GainReport": "controller",
     "PIDPBC": "controller",
+    "LQR": "analysis",
+    "Linearization": "analysis",
+    "linearize": "analysis",
 }
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
@@ -55,6 +58,8 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "GainError",
     "GainReport",
     "Gains",
+    "LQR",
+    "Linearization",
     "NotInClassError",
     "PIDPBC",
     "PidPbcError",
@@ -66,6 +71,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "__version__",
     "bundled_models",
     "check_assumptions",
+    "linearize",
     "load_model",
     "simulate",
 ]
