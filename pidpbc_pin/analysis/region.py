@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from ..assumptions import _check_samples, _check_seed, _resolve_domain, domain_text
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, PidPbcError
 
 __all__ = ["MD_TOLERANCE", "RegionEstimate", "region_of_attraction"]
 
@@ -248,10 +248,13 @@ class RegionEstimate:
                 "  at rest it reaches " + domain_text(names, self.extent)
                 + f" ({self.fraction:.1%} of the domain's samples)"
             )
+        boundary = (
+            f"{self.boundary_samples} samples of the boundary" if self.boundary_samples
+            else "the boundary in closed form"
+        )
         lines.append(
-            f"Evidence on {self.samples} seeded samples and {self.boundary_samples} samples of "
-            f"the boundary (seed {self.seed}) of the domain {domain_text(names, self.domain)};"
-            " not a proof."
+            f"Evidence on {self.samples} seeded samples and {boundary} (seed {self.seed}) of "
+            f"the domain {domain_text(names, self.domain)}; not a proof."
         )
         return lines
 
@@ -506,6 +509,102 @@ def _hessian_ok(ctrl: Any) -> bool:
     return bool(w[0] > 1e-12 * max(abs(w[-1]), 1e-300))
 
 
+# ---------------------------------------------------------------------------- quadratic
+def _ball(rng: np.random.Generator, count: int, dim: int) -> np.ndarray:
+    """``count`` points uniform in the unit ball of R^dim."""
+    d = rng.standard_normal((count, dim))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    return d * rng.uniform(0.0, 1.0, (count, 1)) ** (1.0 / dim)
+
+
+def _quadratic_region(
+    ctrl: Any, box: tuple[np.ndarray, np.ndarray], samples: int, seed: int, refine: bool
+) -> RegionEstimate:
+    """:func:`region_of_attraction` for a controller with a quadratic Lyapunov function
+    :math:`V = \\tilde x^\\top P \\tilde x`, :math:`\\tilde x = (q - q^\\star, \\dot q)`.
+
+    The ellipsoid :math:`\\{V \\le c\\}` is connected and convex. It stays in the box while
+    :math:`c \\le \\min_{i, b} (b - q_i^\\star)^2 / (P^{-1})_{ii}` over the box's bounds b
+    (the minimum of V on the face :math:`q_i = b`, closed form). Within it,
+    :math:`\\dot V = 2\\tilde x^\\top P f(x)` of the nonlinear closed loop is evaluated at
+    seeded states uniform in the ellipsoid (``ctrl.lyapunov_rate``), in two rounds, the
+    second inside the level the first left; c is lowered to the smallest V where
+    :math:`\\dot V \\ge 0`, then by SLSQP over that set from the best such state. Inside,
+    V decreases strictly along every trajectory: asymptotic stability, no LaSalle needed.
+    """
+    robot = ctrl.robot
+    n = robot.n
+    lo, hi = box
+    q_star = np.asarray(ctrl.q_star, dtype=float)
+    P = np.asarray(ctrl.P, dtype=float)
+    Pinv = np.linalg.inv(P)
+    L = np.linalg.cholesky(P)
+    faces = [(float((b - q_star[i]) ** 2 / Pinv[i, i]), i, b)
+             for i in range(n) for b in (lo[i], hi[i])]
+    c_box, i_box, b_box = min(faces)
+    e_box = Pinv[:, i_box] * (b_box - q_star[i_box]) / Pinv[i_box, i_box]  # argmin on the face
+    level, binding, where = c_box, "domain", e_box
+    detail = (f"the ellipsoid touches the face {robot.coordinate_names[i_box]} = {b_box:.4g} "
+              "of the domain")
+    rng = np.random.default_rng(seed)
+
+    def V(e: np.ndarray) -> float:
+        return float(e @ P @ e)
+
+    def rate(e: np.ndarray) -> float:
+        return ctrl.lyapunov_rate(q_star + e[:n], e[n:])
+
+    for _ in range(2):
+        E = np.sqrt(level) * np.linalg.solve(L.T, _ball(rng, samples, 2 * n).T).T
+        Vs = np.einsum("ki,ij,kj->k", E, P, E)
+        rates = np.array([rate(e) for e in E])
+        bad = (rates >= 0.0) & (Vs > 0.0)
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[np.argmin(Vs[bad])])
+            e = E[k]
+            if refine:
+                e = _refine_rate(V, rate, e)
+            if V(e) < level:
+                level, binding, where = V(e), "dV/dt", e
+                detail = (f"dV/dt = {rate(e):.3g} >= 0 of the nonlinear closed loop at this "
+                          "state")
+
+    def member(q: np.ndarray, v: np.ndarray) -> bool:
+        return ctrl.lyapunov(q, v) <= level
+
+    def draw(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+        e = np.sqrt(level) * np.linalg.solve(L.T, _ball(g, 1, 2 * n)[0])
+        return q_star + e[:n], e[n:]
+
+    qs = np.random.default_rng([seed, 2]).uniform(lo, hi, size=(samples, n))
+    Pqq = P[:n, :n]
+    frac = float(np.mean(np.einsum("ki,ij,kj->k", qs - q_star, Pqq, qs - q_star) <= level))
+    half = np.sqrt(level * np.diag(np.linalg.inv(Pqq)))
+    extent = (np.maximum(q_star - half, lo), np.minimum(q_star + half, hi))
+    return RegionEstimate(
+        controller=repr(ctrl), lyapunov="x^T P x (LQR)", level=float(level), minimum=0.0,
+        binding=binding, binding_q=q_star + where[:n], binding_state=np.concatenate(
+            [q_star + where[:n], where[n:]]), detail=detail, samples=2 * samples,
+        boundary_samples=0, seed=seed, domain=box, fraction=frac, extent=extent,
+        coordinate_names=robot.coordinate_names, _member=member, _draw=draw,
+    )
+
+
+def _refine_rate(
+    V: Callable[[np.ndarray], float], rate: Callable[[np.ndarray], float], e0: np.ndarray
+) -> np.ndarray:
+    """The state of smallest V where dV/dt >= 0, from e0 (SLSQP); e0 if it fails."""
+    from scipy.optimize import minimize
+
+    try:
+        res = minimize(V, e0, method="SLSQP", constraints=[{"type": "ineq", "fun": rate}],
+                       options={"maxiter": 60})
+    except (ValueError, np.linalg.LinAlgError, PidPbcError):  # pragma: no cover
+        return e0
+    e = np.asarray(res.x)
+    return e if rate(e) >= 0.0 and V(e) > 0.0 else e0
+
+
 # ---------------------------------------------------------------------------- entry point
 def region_of_attraction(
     ctrl: Any,
@@ -530,8 +629,12 @@ def region_of_attraction(
       is empty. Inside, :math:`\\dot H_d = -\\|y_d\\|^2_{K_P} \\le 0` (eq. dotu): the set is
       invariant and bounded, and the trajectories converge to q* by LaSalle's principle when
       y_d is detectable (Prop. 3 (ii); Prop. 5 under A9).
-    * **A controller with a quadratic Lyapunov function** (the ``LQR`` baseline): see
-      :func:`_quadratic_region`.
+    * **A controller with a quadratic Lyapunov function** :math:`V = \\tilde x^\\top P
+      \\tilde x` (the :class:`~pidpbc_pin.LQR` baseline, ``ctrl.P``, ``ctrl.lyapunov_rate``):
+      the ellipsoid :math:`\\{V \\le c\\}`, c the largest level inside the domain (closed
+      form) lowered to the smallest V at seeded states of the ellipsoid where the nonlinear
+      closed loop's :math:`\\dot V = 2 \\tilde x^\\top P f(x) \\ge 0` (two rounds of
+      ``samples`` states, then SLSQP from the best); inside, V decreases strictly.
 
     Args:
         ctrl: the controller.
@@ -581,6 +684,8 @@ def region_of_attraction(
                 "H_d is no longer its Lyapunov function"
             )
         return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine))
+    if hasattr(ctrl, "P") and hasattr(ctrl, "lyapunov_rate"):
+        return _quadratic_region(ctrl, box, samples, seed, bool(refine))
     raise ConfigurationError(
         f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "
         "it takes a PIDPBC (H_d) or an LQR (x^T P x)"
