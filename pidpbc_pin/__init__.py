@@ -47,10 +47,18 @@ _LAZY = {
     "LQR": "analysis",
     "Linearization": "analysis",
     "linearize": "analysis",
+    "ActuationTable": "analysis",
+    "RegionEstimate": "analysis",
+    "TuningResult": "analysis",
+    "find_actuations": "analysis",
+    "nominal_run": "analysis",
+    "region_of_attraction": "analysis",
+    "tune_gains": "analysis",
 }
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "ActuationError",
+    "ActuationTable",
     "AssumptionReport",
     "AssumptionResult",
     "ConfigurationError",
@@ -63,17 +71,23 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "NotInClassError",
     "PIDPBC",
     "PidPbcError",
+    "RegionEstimate",
     "Robot",
     "SimulationError",
     "Spring",
     "Trajectory",
+    "TuningResult",
     "URDFError",
     "__version__",
     "bundled_models",
     "check_assumptions",
+    "find_actuations",
     "linearize",
     "load_model",
+    "nominal_run",
+    "region_of_attraction",
     "simulate",
+    "tune_gains",
 ]
 
 

@@ -6,16 +6,29 @@ Its public names are re-exported by :mod:`pidpbc_pin` (``pp.linearize``, ``pp.LQ
 
 from __future__ import annotations
 
+from .actuations import ActuationChoice, ActuationTable, find_actuations
+
 # Imported eagerly: the submodule ``linearize`` shares its name with the function it exports,
 # and this binding must win over the one the import system makes for the submodule.
 from .linearize import ControlUnavailable, Linearization, linearize
 from .lqr import LQR, UnstabilisableError, bryson_weights
+from .region import RegionEstimate, region_of_attraction
+from .tuning import NominalRun, TuningResult, nominal_run, tune_gains
 
 __all__ = [
+    "ActuationChoice",
+    "ActuationTable",
     "ControlUnavailable",
     "LQR",
     "Linearization",
+    "NominalRun",
+    "RegionEstimate",
+    "TuningResult",
     "UnstabilisableError",
     "bryson_weights",
+    "find_actuations",
     "linearize",
+    "nominal_run",
+    "region_of_attraction",
+    "tune_gains",
 ]
