@@ -3,6 +3,9 @@
 ::
 
     pidpbc check URDF --actuated J [J ...] [--samples N] [--seed S] [--json]
+    pidpbc check URDF --all-actuations [--max-actuated K] [--samples N] [--seed S] [--json]
+    pidpbc tune URDF [--actuated J ...] --q-star Q [Q ...] [--domain J=LO:HI ...] \\
+        [--objective decay|region] [--samples N] [--seed S] [--json]
     pidpbc simulate URDF --actuated J [J ...] --gains ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1 \\
         --q-star Q [Q ...] --q0 Q [Q ...] --t-final T --out DIR
     pidpbc demo [--out DIR]
@@ -10,7 +13,8 @@
 ``URDF`` is a path to a ``.urdf`` file or the name of a bundled model
 (``pidpbc check cart_pendulum_incline``). Exit codes: 0 success (``check``: in class),
 1 not in class (``check``'s verdict, or a robot that ``simulate`` cannot control because it
-fails an assumption) / simulation did not succeed, 2 bad input (the error's message on
+fails an assumption; ``check --all-actuations``: no choice in class; ``tune``: no gains meet
+the conditions) / simulation did not succeed, 2 bad input (the error's message on
 stderr, no traceback).
 """
 
@@ -28,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import NotInClassError, PidPbcError
+from .errors import GainError, NotInClassError, PidPbcError
 
 __all__ = ["main"]
 
@@ -177,6 +181,10 @@ def _summary(traj: Any) -> str:
 def _cmd_check(args: argparse.Namespace) -> int:
     from .assumptions import check_assumptions
 
+    if args.all_actuations:
+        return _check_all_actuations(args)
+    if args.max_actuated is not None:
+        raise _Usage("--max-actuated goes with --all-actuations")
     robot = _load_robot(args.urdf, args.actuated)
     report = check_assumptions(robot, samples=args.samples, seed=args.seed)
     if args.json:
@@ -184,6 +192,63 @@ def _cmd_check(args: argparse.Namespace) -> int:
     else:
         print(report)
     return EXIT_OK if report.in_class else EXIT_NOT_IN_CLASS
+
+
+def _check_all_actuations(args: argparse.Namespace) -> int:
+    """``check --all-actuations``: every admissible set of actuated joints."""
+    from .analysis.actuations import find_actuations
+
+    if args.actuated:
+        raise _Usage("--all-actuations tries every set of actuated joints: drop --actuated")
+    urdf = args.urdf
+    if os.path.exists(urdf) and not os.path.isfile(urdf):
+        raise _Usage(f"URDF file not found: {urdf!r} (a directory)")
+    table = find_actuations(urdf, max_actuated=args.max_actuated, samples=args.samples,
+                            seed=args.seed)
+    print(json.dumps(table.to_dict(), indent=2) if args.json else table)
+    return EXIT_OK if table.in_class else EXIT_NOT_IN_CLASS
+
+
+def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]] | None:
+    """``J=LO:HI`` items -> {joint: (lo, hi)}."""
+    if not items:
+        return None
+    out: dict[str, tuple[float, float]] = {}
+    for item in items:
+        name, sep, rng = item.partition("=")
+        lo, sep2, hi = rng.partition(":")
+        if not (sep and sep2 and name):
+            raise _Usage(f"--domain expects JOINT=LO:HI, got {item!r}")
+        if name in out:
+            raise _Usage(f"--domain gives joint {name!r} twice")
+        try:
+            out[name] = (float(lo), float(hi))
+        except ValueError as exc:
+            raise _Usage(f"--domain {item!r}: LO and HI must be numbers") from exc
+    return out
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from .analysis.tuning import tune_gains
+
+    robot = _load_robot(args.urdf, args.actuated)
+    q_star = _vector(args.q_star, robot.n, "--q-star")
+    try:
+        res = tune_gains(
+            robot, q_star, domain=_parse_domain(args.domain), objective=args.objective,
+            cancel_potential=not args.no_cancel, samples=args.samples, seed=args.seed,
+            maxiter=args.maxiter,
+        )
+    except GainError as exc:
+        print(f"pidpbc: no gains: {exc}", file=sys.stderr)
+        return EXIT_NOT_IN_CLASS
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=2))
+        return EXIT_OK
+    print(res)
+    print()
+    print(f"--gains {res.gains_text()}")
+    return EXIT_OK
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
@@ -287,7 +352,28 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
     c.add_argument("--seed", type=int, default=0, help="seed of the samples (0)")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.add_argument("--all-actuations", action="store_true",
+                   help="check every admissible set of actuated joints (at most 4096)")
+    c.add_argument("--max-actuated", type=int, metavar="K",
+                   help="with --all-actuations: largest number of actuated joints (n - 1)")
     c.set_defaults(func=_cmd_check)
+
+    t = sub.add_parser("tune", help="tune PID-PBC gains (A5, A7 on a domain, max decay rate)")
+    t.add_argument("urdf", help="URDF file, or the name of a bundled model")
+    t.add_argument("--actuated", nargs="+", metavar="J")
+    t.add_argument("--q-star", nargs="+", type=float, required=True, metavar="Q",
+                   help="equilibrium (q_u*, q_a*) [rad, m]")
+    t.add_argument("--domain", nargs="+", metavar="J=LO:HI",
+                   help="box where A5 and A7 must hold, per joint (default: joint limits)")
+    t.add_argument("--objective", choices=("decay", "region"), default="decay",
+                   help="maximise the decay rate (default) or the certified region")
+    t.add_argument("--no-cancel", action="store_true",
+                   help="do not cancel V_a (Prop. 4; needs A8)")
+    t.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
+    t.add_argument("--seed", type=int, default=0, help="seed of the samples and search (0)")
+    t.add_argument("--maxiter", type=int, default=30, help="generations of the search (30)")
+    t.add_argument("--json", action="store_true", help="print the result as JSON")
+    t.set_defaults(func=_cmd_tune)
 
     s = sub.add_parser("simulate", help="simulate the PID-PBC and write plots, HTML, data")
     s.add_argument("urdf", help="URDF file, or the name of a bundled model")
