@@ -205,9 +205,11 @@ class RegionEstimate:
         return bool(self._member(q, v))
 
     def sample(self, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """``count`` seeded states (q (count, n), v (count, n)) inside the region, drawn by
-        rejection from the domain (configurations) and inside the kinetic-energy ellipsoid
-        left at each (velocities); every one passes :meth:`contains`."""
+        """``count`` seeded states (q (count, n), v (count, n)) inside the region: a
+        configuration on a random ray from q* (towards a uniform point of the domain), before
+        the ray leaves the region, and a velocity inside the kinetic-energy ellipsoid left
+        there (the LQR: uniform in the ellipsoid); every one passes :meth:`contains`. Not
+        uniform in the region: meant for tests and demonstrations."""
         count = _check_samples(count)
         rng = np.random.default_rng(_check_seed(seed))
         if self.empty:
@@ -357,7 +359,7 @@ def _refine_bad(
     lev: _PidpbcLevel, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, which: str
 ) -> np.ndarray:
     """Minimise V_d over the set where ``which`` (A5 or A7) fails, from a sample in it
-    (SLSQP); returns q0 when the minimiser leaves the set."""
+    (SLSQP); returns q0 when the minimiser leaves the set (by more than 1e-9)."""
     from scipy.optimize import minimize
 
     ctrl = lev.ctrl
@@ -377,7 +379,8 @@ def _refine_bad(
     except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
         return q0
     q = np.clip(np.asarray(res.x), lo, hi)
-    return q if cons(q) >= 0 else q0
+    # SLSQP ends on the constraint's boundary up to rounding (1e-14 here and there)
+    return q if cons(q) >= -1e-9 else q0
 
 
 def _pidpbc_region(
@@ -433,6 +436,8 @@ def _pidpbc_region(
                            f"V_d reaches the level on the {side} face "
                            f"{robot.coordinate_names[i]} = {q[i]:.4g} of the domain"))
     level, binding, where, what = min(candidates, key=lambda c: c[0])
+    if binding != "equilibrium" and any(c[1] == "equilibrium" for c in candidates):
+        level, binding, where, what = next(c for c in candidates if c[1] == "equilibrium")
     level = max(level, Vd_star)
 
     def member(q: np.ndarray, v: np.ndarray) -> bool:
@@ -442,7 +447,14 @@ def _pidpbc_region(
         return bool(np.all(Vd_seg <= level) and all(lev.good(p) for p in points))
 
     def draw(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-        q = g.uniform(lo, hi)
+        # a random ray from q* towards a point of the box, cut where it leaves the region
+        target = g.uniform(lo, hi)
+        points, vals = _segment_potential(ctrl, target, SEGMENT_POINTS)
+        ok = [bool(val <= level) and lev.good(p) for p, val in zip(points, vals, strict=True)]
+        prefix = ok.index(False) if False in ok else len(ok)
+        if prefix == 0:
+            return None
+        q = ctrl.q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - ctrl.q_star)
         gap = level - ctrl.desired_potential(q)
         if gap <= 0:
             return None
@@ -457,8 +469,8 @@ def _pidpbc_region(
         v = np.linalg.solve(L.T, d) * r * np.sqrt(2.0 * gap)
         return q, v
 
-    inside = [q for q, vd, ok in zip(qs, Vd, (det_r > det_margin) & (md_r > MD_TOLERANCE),
-                                     strict=True) if ok and vd <= level and member(q, 0 * q)]
+    good = (det_r > det_margin) & (md_r > MD_TOLERANCE) & (Vd <= level)
+    inside = [] if level <= Vd_star else [q for q in qs[good] if member(q, 0 * q)]
     extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if inside else None
     return RegionEstimate(
         controller=repr(ctrl), lyapunov="H_d (eq. tilhd)", level=float(level),
