@@ -243,3 +243,19 @@ def test_cli_tune_errors(capsys):
     assert cli.main(["tune", "cart_pole", "--q-star", "0", "0", "--domain", "pole=-1:1",
                      "pole=-2:2"]) == 2
     assert "twice" in capsys.readouterr().err
+
+
+def test_mixed_objective_trades_decay_for_peak_torque(incline):
+    """{"torque": 1}: Nelder-Mead from the decay optimum lowers the nominal run's peak
+    torque, keeping A5 and A7; the recorded value is -peak/peak_0."""
+    decay = pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, **QUICK)
+    mixed = pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, objective={"torque": 1.0},
+                          mix_evaluations=12, **QUICK)
+    assert mixed.objective == "mix(torque=1)" and mixed.report.lyapunov_stable
+    peak, peak0 = mixed.nominal.peak_torque.max(), decay.nominal.peak_torque.max()
+    assert peak < peak0
+    assert mixed.value == pytest.approx(-peak / peak0, rel=1e-3)  # rounding of the gains
+    with pytest.raises(pp.ConfigurationError, match="objective weight 'speed'"):
+        pp.tune_gains(incline, np.zeros(2), objective={"speed": 1.0})
+    with pytest.raises(pp.ConfigurationError, match="must not all be 0"):
+        pp.tune_gains(incline, np.zeros(2), objective={"decay": 0.0})

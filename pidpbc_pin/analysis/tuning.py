@@ -46,6 +46,9 @@ TUNE_HESSIAN_FLOOR = 1e-6
 LOG_BOUNDS = {"ku": (-2.0, 3.0), "KP": (-2.0, 3.0), "KI": (-2.0, 3.0), "KD": (-4.0, 2.0)}
 
 _OBJECTIVES = ("decay", "region")
+_MIX_TERMS = ("decay", "region", "torque")
+#: Objective evaluations of the second stage of a mixed objective (one nominal run each).
+MIX_EVALUATIONS = 40
 
 
 # ---------------------------------------------------------------------------- nominal run
@@ -275,6 +278,9 @@ class _Problem:
     det_margin: float
     diagonal: bool
     objective: str
+    bank_box: tuple[np.ndarray, np.ndarray]  # the domain of the samples
+    samples: int
+    seed: int
 
 
 def _problem(robot: Any, q_star: np.ndarray, cancel: bool, report: Any, box: Any,
@@ -289,7 +295,7 @@ def _problem(robot: Any, q_star: np.ndarray, cancel: bool, report: Any, box: Any
     return _Problem(
         robot, q_star, cancel, report, _Bank(robot, qs), _Bank(robot, qb),
         robot.coupling_potential(q_star[:s]), robot.potential_hessian(q_star)[:s, :s],
-        star.X[0], star.P1[0], star.P2[0], det_margin, diagonal, objective,
+        star.X[0], star.P1[0], star.P2[0], det_margin, diagonal, objective, box, samples, seed,
     )
 
 
@@ -523,12 +529,36 @@ def _rounded(p: _Problem, g: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------- entry point
+def _weights(objective: Any) -> dict[str, float] | None:
+    """The weights of a mixed objective (a mapping), or None for "decay" / "region"."""
+    if isinstance(objective, str) and objective in _OBJECTIVES:
+        return None
+    if not isinstance(objective, Mapping):
+        raise ConfigurationError(
+            f"objective must be one of {', '.join(map(repr, _OBJECTIVES))} or a mapping of "
+            f"weights over {', '.join(map(repr, _MIX_TERMS))}, got {objective!r}"
+        )
+    out: dict[str, float] = {}
+    for key, w in objective.items():
+        if key not in _MIX_TERMS:
+            raise ConfigurationError(
+                f"objective weight {key!r} is unknown; the terms are "
+                + ", ".join(map(repr, _MIX_TERMS))
+            )
+        try:
+            out[key] = float(w)
+        except (TypeError, ValueError) as exc:
+            raise ConfigurationError(f"objective weight {key!r} = {w!r} is not a number") from exc
+        if not (np.isfinite(out[key]) and out[key] >= 0.0):
+            raise ConfigurationError(f"objective weight {key!r} must be >= 0, got {w!r}")
+    if not any(out.values()):
+        raise ConfigurationError(f"objective weights must not all be 0, got {objective!r}")
+    return out
+
+
 def _check_options(objective: Any, lemma1: Any, det_margin: Any, maxiter: Any,
                    popsize: Any) -> None:
-    if objective not in _OBJECTIVES:
-        raise ConfigurationError(
-            f"objective must be one of {', '.join(map(repr, _OBJECTIVES))}, got {objective!r}"
-        )
+    _weights(objective)
     if lemma1 not in ("auto", True, False) or isinstance(lemma1, (int, float)) and not \
             isinstance(lemma1, bool):
         raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
@@ -554,6 +584,7 @@ def tune_gains(
     maxiter: int = 30,
     popsize: int = 8,
     region_samples: int = 1024,
+    mix_evaluations: int = MIX_EVALUATIONS,
 ) -> TuningResult:
     """Gains of the PID-PBC that satisfy A5, A7 (and Lemma 1 where possible) on a domain,
     maximising the decay rate of the linearised closed loop or the certified region.
@@ -572,7 +603,12 @@ def tune_gains(
     **Objective**: ``"decay"``: :math:`-\\max \\mathrm{Re}\\,\\lambda` over ``ctrl.poles()``
     [1/s]; ``"region"``: the fraction of the samples, at rest, below the smallest V_d on the
     domain's boundary (the certified region's share of the domain; ties broken by the decay
-    rate).
+    rate); a mapping of weights such as ``{"decay": 1, "torque": 0.5}`` over ``"decay"``,
+    ``"region"`` and ``"torque"``: after the decay search, ``mix_evaluations`` Nelder-Mead
+    evaluations from its optimum maximise
+    :math:`w_d\\,\\text{decay}/\\text{decay}_0 + w_r\\,\\text{fraction}
+    - w_t \\max|\\tau|/\\max|\\tau|_0`, the peak torque from :func:`nominal_run` (one run per
+    candidate), both normalised by their values at the decay optimum.
 
     **Search**: k_e = 1 and |k_a| = 1 (two exact symmetries of the law, module docstring);
     for each admissible sign pattern of (k_a, k_u), a seeded
@@ -588,7 +624,7 @@ def tune_gains(
         q_star: the equilibrium (n,), assignable (eq. nabvu1).
         domain: configuration box where the conditions must hold (as for
             :func:`~pidpbc_pin.check_assumptions`; ``None``: the robot's default domain).
-        objective: ``"decay"`` or ``"region"``.
+        objective: ``"decay"``, ``"region"`` or a mapping of weights (above).
         cancel_potential: the variant of Prop. 3 (True) or Prop. 4 (False, needs A8).
         samples, seed: of the gain conditions.
         diagonal: diagonal K_P, K_I, K_D (m > 1) instead of scalars.
@@ -596,6 +632,7 @@ def tune_gains(
         det_margin: floor of det K(q_u)/det K(q_u*), in (0, 1).
         maxiter, popsize: differential evolution's budget.
         region_samples: samples of the certified region computed for the result.
+        mix_evaluations: budget of the second stage of a mixed objective.
 
     Returns:
         A :class:`TuningResult`: gains, controller, decay rate, GainReport, certified region,
@@ -612,13 +649,17 @@ def tune_gains(
     from ..assumptions import check_assumptions
     from ..controller import PIDPBC, Gains
     from ..robot import Robot
-    from .region import region_of_attraction
 
     t0 = time.perf_counter()
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     samples, seed = _check_samples(samples), _check_seed(seed)
     _check_options(objective, lemma1, det_margin, maxiter, popsize)
+    if isinstance(mix_evaluations, bool) or not isinstance(mix_evaluations, (int, np.integer)) \
+            or mix_evaluations < 1:
+        raise ConfigurationError(
+            f"mix_evaluations must be a positive integer, got {mix_evaluations!r}")
+    weights = _weights(objective)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
     probe = PIDPBC(robot, Gains(ke=1.0, ka=1.0, ku=2.0), q_star, cancel_potential,
@@ -632,31 +673,120 @@ def tune_gains(
         )
     patterns, holds1, notes = _patterns(_sign_of_keku(robot, q_star), lemma1)
     p = _problem(robot, q_star, bool(cancel_potential), report, box, samples, seed,
-                 float(det_margin), bool(diagonal) and robot.m > 1, objective)
+                 float(det_margin), bool(diagonal) and robot.m > 1,
+                 "decay" if weights else str(objective))
     dims = 1 + 3 * (robot.m if p.diagonal else 1)
-    best: tuple[float, Any] | None = None
+    best: tuple[float, _Objective, np.ndarray] | None = None
     objs = []
     for ka, sku in patterns:
         obj = _Objective(p, ka, sku)
         objs.append(obj)
         x, f = _search(obj, dims, seed, int(maxiter), int(popsize))
         if f < _INFEASIBLE and (best is None or f < best[0]):
-            best = (f, obj.gains(x))
+            best = (f, obj, x)
     if best is None:
         raise _infeasible(objs, box, robot, float(det_margin))
-    gains = _rounded(p, best[1])
-    ctrl = PIDPBC(robot, gains, q_star, cancel_potential, _report=report)
+    gains, mixed = best[1].gains(best[2]), None
+    if weights:
+        mix = _Mix(best[1], weights, int(mix_evaluations))
+        gains = mix.run(best[2])
+        mixed = (_mix_label(weights), mix)
+    res = _result(p, _rounded(p, gains), holds1, notes, mixed, region_samples)
+    object.__setattr__(res, "evaluations", sum(o.evaluations for o in objs)
+                       + (mixed[1].evaluations if mixed else 0))
+    object.__setattr__(res, "wall_time", time.perf_counter() - t0)
+    return res
+
+
+def _result(p: _Problem, gains: Any, holds1: bool, notes: list[str],
+            mixed: tuple[str, _Mix] | None, region_samples: int) -> TuningResult:
+    """The TuningResult for the final gains: controller, poles, GainReport, region, run."""
+    from ..controller import PIDPBC
+    from .region import region_of_attraction
+
+    robot, box = p.robot, p.bank_box
+    ctrl = PIDPBC(robot, gains, p.q_star, p.cancel, _report=p.report)
     rate, poles = decay_rate(ctrl)
-    value = rate if objective == "decay" else _region_fraction(p, gains)
-    region = region_of_attraction(ctrl, box, samples=region_samples, seed=seed,
-                                  det_margin=float(det_margin))
+    region = region_of_attraction(ctrl, box, samples=region_samples, seed=p.seed,
+                                  det_margin=p.det_margin)
     nominal = nominal_run(ctrl, domain=box)
+    if mixed is not None:
+        label, mix = mixed
+        value = mix.value(rate, _region_fraction(p, gains), float(nominal.peak_torque.max()))
+    else:
+        label = p.objective
+        value = rate if p.objective == "decay" else _region_fraction(p, gains)
     signs = tuple("+" if x > 0 else "-" for x in (gains.ke, gains.ka, gains.ku))
     return TuningResult(
         gains=gains, controller=ctrl, decay_rate=rate, poles=poles,
-        report=ctrl.check_gains(samples=samples, domain=box, seed=seed), region=region,
-        nominal=nominal, objective=objective, value=float(value), domain=box, samples=samples,
-        seed=seed, sign_pattern="(" + ", ".join(signs) + ")", lemma1=holds1,
-        notes=tuple(notes), evaluations=sum(o.evaluations for o in objs),
-        wall_time=time.perf_counter() - t0,
+        report=ctrl.check_gains(samples=p.samples, domain=box, seed=p.seed), region=region,
+        nominal=nominal, objective=label, value=float(value), domain=box,
+        samples=p.samples, seed=p.seed, sign_pattern="(" + ", ".join(signs) + ")",
+        lemma1=holds1, notes=tuple(notes), evaluations=0, wall_time=0.0,
     )
+
+
+def _mix_label(weights: Mapping[str, float]) -> str:
+    return "mix(" + ", ".join(f"{k}={w:g}" for k, w in weights.items()) + ")"
+
+
+class _Mix:
+    """Second stage of a mixed objective: Nelder-Mead from the decay optimum x0 on
+
+    .. math::
+
+        J = w_d \frac{\text{decay}}{\text{decay}_0} + w_r\\, \text{fraction}
+            - w_t \frac{\\max|\tau|}{\\max|\tau|_0},
+
+    the decay rate and the nominal run's peak torque normalised by their values at x0, the
+    region fraction as in ``objective="region"``; candidates that break a constraint or
+    whose nominal run fails are rejected."""
+
+    def __init__(self, obj: _Objective, weights: Mapping[str, float], budget: int) -> None:
+        self.obj, self.w, self.budget = obj, dict(weights), budget
+        self.evaluations = 0
+        self.ref: tuple[float, float] | None = None
+
+    def value(self, rate: float, fraction: float, peak: float) -> float:
+        assert self.ref is not None
+        rate0, peak0 = self.ref
+        return (self.w.get("decay", 0.0) * rate / rate0 + self.w.get("region", 0.0) * fraction
+                - self.w.get("torque", 0.0) * peak / peak0)
+
+    def _terms(self, x: np.ndarray) -> tuple[float, float, float] | None:
+        from ..controller import PIDPBC
+
+        p = self.obj.p
+        self.evaluations += 1
+        try:
+            g = self.obj.gains(x)
+            if _violation(_margins(p, g)) > 0.0:
+                return None
+            ctrl = PIDPBC(p.robot, g, p.q_star, p.cancel, _report=p.report)
+            rate, _ = decay_rate(ctrl)
+            run = nominal_run(ctrl, domain=p.bank_box)
+        except (PidPbcError, np.linalg.LinAlgError):
+            return None
+        if run.status != "success" or not rate > 0.0:
+            return None
+        return rate, _region_fraction(p, g), float(run.peak_torque.max())
+
+    def run(self, x0: np.ndarray) -> Any:
+        from scipy.optimize import minimize
+
+        start = self._terms(x0)
+        if start is None:  # the decay optimum's own nominal run failed: keep it
+            self.ref = (1.0, 1.0)
+            return self.obj.gains(x0)
+        self.ref = (start[0], start[2])
+
+        def f(x: np.ndarray) -> float:
+            t = self._terms(np.asarray(x, dtype=float))
+            return _INFEASIBLE if t is None else -self.value(*t)
+
+        k = (len(x0) - 1) // 3
+        names = ["ku"] + ["KP"] * k + ["KI"] * k + ["KD"] * k
+        res = minimize(f, x0, method="Nelder-Mead", bounds=[LOG_BOUNDS[n] for n in names],
+                       options={"maxfev": self.budget, "xatol": 1e-4, "fatol": 1e-6})
+        best = np.asarray(res.x) if float(res.fun) < -self.value(*start) else x0
+        return self.obj.gains(best)
