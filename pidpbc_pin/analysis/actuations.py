@@ -205,12 +205,14 @@ def _base_robot(urdf_or_robot: Any) -> Any:
         )
     if urdf_or_robot in bundled_models() and not os.path.exists(urdf_or_robot):
         return load_model(urdf_or_robot)
-    try:
-        Robot.from_urdf(urdf_or_robot, [])
-    except ActuationError as exc:  # an empty actuation lists the movable joints
+    try:  # the URDF's <transmission> elements, if it has any
+        return Robot.from_urdf(urdf_or_robot)
+    except ActuationError as exc:  # none: the error lists the movable joints
+        if not exc.valid_joints:
+            raise ConfigurationError(
+                f"cannot list the movable joints: {exc}; pass a pidpbc_pin.Robot instead"
+            ) from exc
         joints = exc.valid_joints
-    else:  # pragma: no cover - an empty actuated set is always refused
-        joints = ()
     if len(joints) < 2:
         raise ConfigurationError(
             f"the robot has {len(joints)} movable joint(s): an underactuated choice needs at "

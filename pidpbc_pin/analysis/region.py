@@ -38,6 +38,7 @@ ellipsoid stays in the domain (closed form) and on whose seeded samples
 
 from __future__ import annotations
 
+import functools
 import html
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -315,6 +316,9 @@ class _PidpbcLevel:
         self.ctrl = ctrl
         self.det_star = ctrl.det_gain(ctrl.q_star)
         self.det_margin = det_margin
+        self.level = -np.inf  # set once the level is known
+        self.samples_ok: np.ndarray = np.zeros(0, dtype=bool)
+        self.samples_Vd: np.ndarray = np.zeros(0)
 
     def det_ratio(self, q: np.ndarray) -> float:
         return self.ctrl.det_gain(q) / self.det_star
@@ -325,6 +329,38 @@ class _PidpbcLevel:
 
     def good(self, q: np.ndarray) -> bool:
         return self.det_ratio(q) > self.det_margin and self.md_ratio(q) > MD_TOLERANCE
+
+    def member(self, q: np.ndarray, v: np.ndarray) -> bool:
+        """(q, v) in the certified set: H_d <= level, and the segment q* -> q where V_d <=
+        level and A5, A7 hold (see RegionEstimate.contains)."""
+        if not self.good(q) or self.ctrl.lyapunov(q, v) > self.level:
+            return False
+        points, Vd_seg = _segment_potential(self.ctrl, q, SEGMENT_POINTS)
+        return bool(np.all(Vd_seg <= self.level) and all(self.good(p) for p in points))
+
+    def draw(self, g: np.random.Generator, box: tuple[np.ndarray, np.ndarray]
+             ) -> tuple[np.ndarray, np.ndarray] | None:
+        """A state inside: on a random ray from q* towards a point of the box, before the
+        ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there."""
+        ctrl, level = self.ctrl, self.level
+        target = g.uniform(box[0], box[1])
+        points, vals = _segment_potential(ctrl, target, SEGMENT_POINTS)
+        ok = [bool(val <= level) and self.good(p) for p, val in zip(points, vals, strict=True)]
+        prefix = ok.index(False) if False in ok else len(ok)
+        if prefix == 0:
+            return None
+        q = ctrl.q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - ctrl.q_star)
+        gap = level - ctrl.desired_potential(q)
+        try:
+            L = np.linalg.cholesky(ctrl.desired_inertia(q))
+        except np.linalg.LinAlgError:
+            return None
+        if gap <= 0:
+            return None
+        d = g.standard_normal(len(q))
+        d /= np.linalg.norm(d)
+        v = np.linalg.solve(L.T, d) * g.uniform(0.0, 1.0) * np.sqrt(2.0 * gap)
+        return q, v
 
 
 def _gains_at(ctrl: Any) -> tuple[float, float, float, np.ndarray, np.ndarray]:
@@ -383,36 +419,30 @@ def _refine_bad(
     return q if cons(q) >= -1e-9 else q0
 
 
-def _pidpbc_region(
-    ctrl: Any, box: tuple[np.ndarray, np.ndarray], samples: int, seed: int,
-    det_margin: float, refine: bool,
-) -> RegionEstimate:
-    """:func:`region_of_attraction` for a PID-PBC (see the module docstring)."""
-    robot = ctrl.robot
+def _pidpbc_candidates(
+    lev: _PidpbcLevel, box: tuple[np.ndarray, np.ndarray], qs: np.ndarray, qb: np.ndarray,
+    faces: np.ndarray, refine: bool,
+) -> list[tuple[float, str, np.ndarray, str]]:
+    """Levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
+    sample where A5 or A7 fails and the lowest samples of the boundary, each refined."""
+    ctrl, robot = lev.ctrl, lev.ctrl.robot
     lo, hi = box
-    n, s = robot.n, robot.s
-    rng = np.random.default_rng(seed)
-    qs = rng.uniform(lo, hi, size=(samples, n))
-    nb = max(4 * n, samples // 4)
-    qb, faces = _boundary_samples(rng, lo, hi, nb)
     ke, ka, ku, KI, KD = _gains_at(ctrl)
-    qa_star, VN_star = ctrl.q_star[s:], ctrl._VN_star
-    lev = _PidpbcLevel(ctrl, det_margin)
-    Vd_star = ctrl.desired_potential(ctrl.q_star)
-
+    s = robot.s
     inner, outer = _Bank(robot, qs), _Bank(robot, qb)
     det_r = inner.gain_det(ke, ka, ku, KD) / lev.det_star
     md_r = inner.inertia_ratio(ke, ka, ku, KD)
-    Vd = inner.potential(ke, ka, ku, KI, qa_star, VN_star)
-    Vb = outer.potential(ke, ka, ku, KI, qa_star, VN_star)
-
-    candidates: list[tuple[float, str, np.ndarray, str]] = []
+    Vd = inner.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl._VN_star)
+    Vb = outer.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl._VN_star)
+    lev.samples_ok = (det_r > lev.det_margin) & (md_r > MD_TOLERANCE)
+    lev.samples_Vd = Vd
+    out: list[tuple[float, str, np.ndarray, str]] = []
     if not lev.good(ctrl.q_star) or not _hessian_ok(ctrl):
-        candidates.append((Vd_star, "equilibrium", ctrl.q_star.copy(),
-                           "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not "
-                           "positive definite)"))
+        out.append((ctrl.desired_potential(ctrl.q_star), "equilibrium", ctrl.q_star.copy(),
+                    "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not "
+                    "positive definite)"))
     for name, bad, what in (
-        ("A5", det_r <= det_margin, f"det K(q_u)/det K(q_u*) falls to {det_margin:g}"),
+        ("A5", det_r <= lev.det_margin, f"det K(q_u)/det K(q_u*) falls to {lev.det_margin:g}"),
         ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
     ):
         if np.any(bad):
@@ -420,64 +450,49 @@ def _pidpbc_region(
             q = qs[k]
             if refine:
                 qr = _refine_bad(lev, lo, hi, q, name)
-                if ctrl.desired_potential(qr) < Vd[k]:
-                    q = qr
-            candidates.append((ctrl.desired_potential(q), name, q, what))
-    order = np.argsort(Vb)
-    for k in order[: 2 if refine else 1]:
+                q = qr if ctrl.desired_potential(qr) < Vd[k] else q
+            out.append((ctrl.desired_potential(q), name, q, what))
+    for k in np.argsort(Vb)[: 2 if refine else 1]:
         q = qb[k]
         if refine:
             qr = _refine_boundary(ctrl, lo, hi, q, int(faces[k]))
-            if ctrl.desired_potential(qr) < Vb[k]:
-                q = qr
+            q = qr if ctrl.desired_potential(qr) < Vb[k] else q
         i = int(faces[k]) // 2
         side = "lower" if faces[k] % 2 == 0 else "upper"
-        candidates.append((ctrl.desired_potential(q), "domain", q,
-                           f"V_d reaches the level on the {side} face "
-                           f"{robot.coordinate_names[i]} = {q[i]:.4g} of the domain"))
+        out.append((ctrl.desired_potential(q), "domain", q,
+                    f"V_d reaches the level on the {side} face "
+                    f"{robot.coordinate_names[i]} = {q[i]:.4g} of the domain"))
+    return out
+
+
+def _pidpbc_region(
+    ctrl: Any, box: tuple[np.ndarray, np.ndarray], samples: int, seed: int,
+    det_margin: float, refine: bool,
+) -> RegionEstimate:
+    """:func:`region_of_attraction` for a PID-PBC (see the module docstring)."""
+    robot = ctrl.robot
+    lo, hi = box
+    rng = np.random.default_rng(seed)
+    qs = rng.uniform(lo, hi, size=(samples, robot.n))
+    nb = max(4 * robot.n, samples // 4)
+    qb, faces = _boundary_samples(rng, lo, hi, nb)
+    lev = _PidpbcLevel(ctrl, det_margin)
+    Vd_star = ctrl.desired_potential(ctrl.q_star)
+    candidates = _pidpbc_candidates(lev, box, qs, qb, faces, refine)
     level, binding, where, what = min(candidates, key=lambda c: c[0])
     if binding != "equilibrium" and any(c[1] == "equilibrium" for c in candidates):
         level, binding, where, what = next(c for c in candidates if c[1] == "equilibrium")
-    level = max(level, Vd_star)
-
-    def member(q: np.ndarray, v: np.ndarray) -> bool:
-        if not lev.good(q) or ctrl.lyapunov(q, v) > level:
-            return False
-        points, Vd_seg = _segment_potential(ctrl, q, SEGMENT_POINTS)
-        return bool(np.all(Vd_seg <= level) and all(lev.good(p) for p in points))
-
-    def draw(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-        # a random ray from q* towards a point of the box, cut where it leaves the region
-        target = g.uniform(lo, hi)
-        points, vals = _segment_potential(ctrl, target, SEGMENT_POINTS)
-        ok = [bool(val <= level) and lev.good(p) for p, val in zip(points, vals, strict=True)]
-        prefix = ok.index(False) if False in ok else len(ok)
-        if prefix == 0:
-            return None
-        q = ctrl.q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - ctrl.q_star)
-        gap = level - ctrl.desired_potential(q)
-        if gap <= 0:
-            return None
-        Md = ctrl.desired_inertia(q)
-        try:
-            L = np.linalg.cholesky(Md)
-        except np.linalg.LinAlgError:
-            return None
-        d = g.standard_normal(n)
-        d /= np.linalg.norm(d)
-        r = g.uniform(0.0, 1.0)
-        v = np.linalg.solve(L.T, d) * r * np.sqrt(2.0 * gap)
-        return q, v
-
-    good = (det_r > det_margin) & (md_r > MD_TOLERANCE) & (Vd <= level)
-    inside = [] if level <= Vd_star else [q for q in qs[good] if member(q, 0 * q)]
+    lev.level = level = max(level, Vd_star)
+    good = lev.samples_ok & (lev.samples_Vd <= level)
+    inside = [] if level <= Vd_star else [q for q in qs[good] if lev.member(q, 0 * q)]
     extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if inside else None
     return RegionEstimate(
         controller=repr(ctrl), lyapunov="H_d (eq. tilhd)", level=float(level),
         minimum=float(Vd_star), binding=binding, binding_q=np.asarray(where, dtype=float),
         binding_state=None, detail=what, samples=samples, boundary_samples=nb, seed=seed,
         domain=box, fraction=len(inside) / samples, extent=extent,
-        coordinate_names=robot.coordinate_names, _member=member, _draw=draw,
+        coordinate_names=robot.coordinate_names, _member=lev.member,
+        _draw=functools.partial(lev.draw, box=box),
     )
 
 

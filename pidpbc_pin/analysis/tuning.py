@@ -691,15 +691,14 @@ def tune_gains(
         mix = _Mix(best[1], weights, int(mix_evaluations))
         gains = mix.run(best[2])
         mixed = (_mix_label(weights), mix)
-    res = _result(p, _rounded(p, gains), holds1, notes, mixed, region_samples)
-    object.__setattr__(res, "evaluations", sum(o.evaluations for o in objs)
-                       + (mixed[1].evaluations if mixed else 0))
-    object.__setattr__(res, "wall_time", time.perf_counter() - t0)
-    return res
+    evaluations = sum(o.evaluations for o in objs) + (mixed[1].evaluations if mixed else 0)
+    return _result(p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations,
+                   t0)
 
 
 def _result(p: _Problem, gains: Any, holds1: bool, notes: list[str],
-            mixed: tuple[str, _Mix] | None, region_samples: int) -> TuningResult:
+            mixed: tuple[str, _Mix] | None, region_samples: int, evaluations: int,
+            t0: float) -> TuningResult:
     """The TuningResult for the final gains: controller, poles, GainReport, region, run."""
     from ..controller import PIDPBC
     from .region import region_of_attraction
@@ -722,7 +721,8 @@ def _result(p: _Problem, gains: Any, holds1: bool, notes: list[str],
         report=ctrl.check_gains(samples=p.samples, domain=box, seed=p.seed), region=region,
         nominal=nominal, objective=label, value=float(value), domain=box,
         samples=p.samples, seed=p.seed, sign_pattern="(" + ", ".join(signs) + ")",
-        lemma1=holds1, notes=tuple(notes), evaluations=0, wall_time=0.0,
+        lemma1=holds1, notes=tuple(notes), evaluations=evaluations,
+        wall_time=time.perf_counter() - t0,
     )
 
 
