@@ -517,6 +517,8 @@ def _loop(ctrl: Any, plant: MujocoPlant, xi: np.ndarray, T: float, ticks: int,
             else:
                 if not np.all(np.isfinite(tau)):
                     stop = ("nan", f"the controller's torque ({tau})")
+                else:
+                    d.qfrc_applied[act] = tau  # held over [t_k, t_k + T)
         if stop is not None:
             status, why = stop
             if np.all(np.isfinite(q)) and np.all(np.isfinite(v)):
@@ -526,7 +528,6 @@ def _loop(ctrl: Any, plant: MujocoPlant, xi: np.ndarray, T: float, ticks: int,
             rec.add(k * T, plant, tau, xi)
             j += 1
         if k < ticks:
-            d.qfrc_applied[act] = tau
             mj.mj_step(m, d, k_sub)
     return rec, status, why
 
@@ -671,6 +672,14 @@ def _signals(ctrl: Any, q: np.ndarray, v: np.ndarray, tau: np.ndarray, z1: np.nd
     return u, yd, K, H_d, U
 
 
+def _det(K: np.ndarray) -> np.ndarray:
+    out = np.full(K.shape[0], np.nan)
+    finite = np.all(np.isfinite(K), axis=(1, 2))
+    if np.any(finite):
+        out[finite] = np.linalg.det(K[finite])
+    return out
+
+
 def _trajectory(ctrl: Any, rec: _Record, status: str, message: str, T: float, nfev: int,
                 wall: float, diagnostics: bool) -> Any:
     from ..simulate import Trajectory
@@ -691,7 +700,7 @@ def _trajectory(ctrl: Any, rec: _Record, status: str, message: str, T: float, nf
     return Trajectory(
         t=np.array(rec.t, dtype=float), q=q, v=v, qdd=np.array(rec.qdd).reshape(N, n),
         tau=tau, u=u, z1=z1, z2=z2, y_d=yd, K=K,
-        det_K=np.linalg.det(K) if (N and diagnostics) else np.full(N, np.nan), H_d=H_d, U=U,
+        det_K=_det(K), H_d=H_d, U=U,
         q_star=np.tile(np.asarray(ctrl.q_star, dtype=float), (N, 1)),
         status=status, message=message, coordinate_names=tuple(robot.coordinate_names),
         robot_name=str(getattr(robot, "name", "")), control_period=T, form="integrator",
