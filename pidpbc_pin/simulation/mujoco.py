@@ -479,22 +479,25 @@ class _Record:
         self.xi.append(np.array(xi, dtype=float))
 
 
-def _stop_reason(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray,
-                 bound: float) -> tuple[str, str] | None:
-    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-        return "nan", "the MuJoCo state became NaN or inf"
-    if max(float(np.max(np.abs(q))), float(np.max(np.abs(v)))) >= bound:
-        return "diverged", f"the state diverged: max(|q|, |v|) reached {bound:g}"
-    margin = getattr(ctrl, "stop_margin", None)
+def _stop_reason(q: np.ndarray, v: np.ndarray, xi: np.ndarray, bound: float,
+                 margin: Any, status: str) -> tuple[str, str] | None:
+    """Why the run stops at this tick, or None. ``margin`` is ctrl.stop_margin or None."""
+    if not float(q @ q + v @ v) < bound * bound:  # cheap test first: NaN fails it too
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            return "nan", "the MuJoCo state became NaN or inf"
+        if max(float(np.max(np.abs(q))), float(np.max(np.abs(v)))) >= bound:
+            return "diverged", f"the state diverged: max(|q|, |v|) reached {bound:g}"
     if margin is not None and not float(margin(q, v, xi)) > 0.0:
-        return (str(getattr(ctrl, "stop_status", "singular_gain")),
-                "the controller's stop condition (stop_margin <= 0)")
+        return status, "the controller's stop condition (stop_margin <= 0)"
     return None
 
 
 def _loop(ctrl: Any, plant: MujocoPlant, xi: np.ndarray, T: float, ticks: int,
-          out: np.ndarray, bound: float) -> tuple[_Record, str, str]:
-    """Run ``ticks`` control ticks; record at tick indices ``out``; returns the stop."""
+          out: np.ndarray, bound: float) -> tuple[_Record, str, str, float]:
+    """Run ``ticks`` control ticks, recording at tick indices ``out``.
+
+    Returns (record, status, reason of a stop, time of the stop or of the end [s]).
+    """
     rec = _Record([], [], [], [], [], [])
     mj, m, d = plant._mj, plant.model, plant.data
     qi, di, act = plant.qpos_index, plant.dof_index, plant._act
@@ -502,20 +505,21 @@ def _loop(ctrl: Any, plant: MujocoPlant, xi: np.ndarray, T: float, ticks: int,
     rate: np.ndarray | None = None
     tau = np.zeros(plant.robot.m)
     j = 0
-    status, why = "success", ""
+    status, why, k = "success", "", 0
+    margin = getattr(ctrl, "stop_margin", None)
+    stop_status = str(getattr(ctrl, "stop_status", "singular_gain"))
     for k in range(ticks + 1):
         q, v = d.qpos[qi], d.qvel[di]
-        stop = _stop_reason(ctrl, q, v, xi, bound)
+        stop = _stop_reason(q, v, xi, bound, margin, stop_status)
         if stop is None and k < ticks:
             try:
                 tau, xi, rate = controller_tick(ctrl, q, v, xi, rate, T)
             except (GainError, np.linalg.LinAlgError) as exc:
-                status_name = str(getattr(ctrl, "stop_status", "singular_gain"))
-                stop = (status_name, f"the control law ({exc})")
+                stop = (stop_status, f"the control law ({exc})")
             except PidPbcError as exc:
                 stop = ("nan", f"the controller ({exc})")
             else:
-                if not np.all(np.isfinite(tau)):
+                if not (math.isfinite(float(tau @ tau)) or np.all(np.isfinite(tau))):
                     stop = ("nan", f"the controller's torque ({tau})")
                 else:
                     d.qfrc_applied[act] = tau  # held over [t_k, t_k + T)
@@ -529,7 +533,7 @@ def _loop(ctrl: Any, plant: MujocoPlant, xi: np.ndarray, T: float, ticks: int,
             j += 1
         if k < ticks:
             mj.mj_step(m, d, k_sub)
-    return rec, status, why
+    return rec, status, why, k * T
 
 
 def simulate_mujoco(
@@ -601,14 +605,16 @@ def simulate_mujoco(
         )
     plant.reset(q0, v0)
     wall0 = time.perf_counter()
-    rec, status, why = _loop(ctrl, plant, xi, T, ticks, out, float(max_state_norm))
+    rec, status, why, t_stop = _loop(ctrl, plant, xi, T, ticks, out, float(max_state_norm))
     wall = time.perf_counter() - wall0
     message = f"reached t_final = {ticks * T:g} s"
     if status != "success":
-        t_stop = rec.t[-1] if rec.t else float("nan")
-        where = np.array2string(rec.q[-1], precision=6, separator=", ") if rec.q else "?"
+        recorded = bool(rec.t) and rec.t[-1] == t_stop
+        where = (np.array2string(rec.q[-1], precision=6, separator=", ") if recorded
+                 else "not finite")
         message = f"{why} at t = {t_stop:.6g} s, q = {where} {names}"
-    nfev = 4 * plant.steps_for(T) * (round(rec.t[-1] / T) if rec.t else 0)
+    stages = 4 if plant.model.opt.integrator == plant._mj.mjtIntegrator.mjINT_RK4 else 1
+    nfev = stages * plant.steps_for(T) * round(t_stop / T)
     return _trajectory(ctrl, rec, status, message, T, nfev, wall, diagnostics)
 
 
