@@ -220,6 +220,29 @@ def test_joint_limits_only_when_asked():
     assert final[True] <= 1.0 + 1e-2, final
 
 
+def test_an_example_robot_data_urdf_with_meshes_and_damping():
+    """A third-party URDF: example-robot-data's double pendulum, package:// meshes, joint
+    damping 0.05 N m s/rad. Its meshes load, M and C v + grad V match Pinocchio's, and the
+    URDF's damping is kept (M qdd + C v + grad V = G tau - D v) unless urdf_damping=False
+    (then qdd is pin.aba's)."""
+    robot = pp.Robot.from_example_robot_data("double_pendulum", actuated=["joint1"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MeshWarning)
+        damped = MujocoPlant(robot)
+    undamped = MujocoPlant(robot, urdf_damping=False)
+    assert damped.model.nmesh >= 1 and damped.dropped_meshes == ()
+    np.testing.assert_array_equal(damped.model.dof_damping, [0.05, 0.05])
+    np.testing.assert_array_equal(undamped.model.dof_damping, [0.0, 0.0])
+    worst = _residuals(robot, damped, samples=16)
+    assert worst["M"] <= 1e-13 and worst["bias"] <= TOL_BIAS, worst
+    q, v, tau = np.array([0.4, -1.1]), np.array([1.5, -0.7]), np.array([0.3])
+    lhs = (robot.mass_matrix(q) @ damped.forward_dynamics(q, v, tau)
+           + robot.coriolis_matrix(q, v) @ v + robot.potential_gradient(q))
+    np.testing.assert_allclose(lhs, np.array([0.0, tau[0]]) - 0.05 * v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(undamped.forward_dynamics(q, v, tau),
+                               robot.forward_dynamics(q, v, tau), rtol=1e-12, atol=1e-12)
+
+
 # ---------------------------------------------------------------------------- the motion
 def test_free_and_forced_motion_keeps_the_energy_balance(cart):
     """With a constant cart force tau, H(q, v) - tau q_a is a first integral of eq. lagr

@@ -25,7 +25,8 @@ What the MuJoCo model keeps and drops, so that it is the same mechanism as Pinoc
   MuJoCo's **auto-reset** on a bad acceleration is disabled so that a diverging run shows
   as NaN instead of silently restarting; no actuators, armature or damping are added, the
   torque enters as a generalised force (``qfrc_applied``). A URDF's ``<dynamics damping
-  friction>`` is kept as MuJoCo reads it (the Pinocchio engine ignores it);
+  friction>`` is kept as MuJoCo reads it, since the URDF asks for it (``pin.aba`` ignores
+  it: ``urdf_damping=False`` gives the same undamped mechanism);
 - **continuous joints** are MuJoCo hinges (an angle, as the library's minimal coordinates);
 - **meshes**: ``package://`` and relative file names are resolved against the Robot's
   package directories and the URDF's folder; a visual or collision element whose mesh is
@@ -160,8 +161,9 @@ def _drop_missing_meshes(root: ET.Element, dirs: tuple[str, ...]) -> list[tuple[
     return dropped
 
 
-def _prepare_urdf(robot: Any, min_mass: float, min_inertia: float) -> _Prepared:
-    """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes."""
+def _prepare_urdf(robot: Any, min_mass: float, min_inertia: float, limits: bool) -> _Prepared:
+    """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
+    (and without joint ranges unless ``limits``)."""
     xml = robot.urdf_xml
     if xml is None:
         raise URDFError(
@@ -185,6 +187,10 @@ def _prepare_urdf(robot: Any, min_mass: float, min_inertia: float) -> _Prepared:
             if added is not None:
                 adjusted.append((name, *added))
     dropped = _drop_missing_meshes(root, tuple(getattr(robot, "_package_dirs", ())))
+    if not limits:  # unlimited joints, as Pinocchio's dynamics (and no MuJoCo range warnings)
+        for lim in root.iter("limit"):
+            lim.attrib.pop("lower", None)
+            lim.attrib.pop("upper", None)
     block = ET.fromstring(f"<mujoco>{_COMPILER}</mujoco>")
     root.insert(0, block)
     return _Prepared(ET.tostring(root, encoding="unicode"), tuple(adjusted), tuple(dropped))
@@ -214,6 +220,9 @@ class MujocoPlant:
         min_mass: smallest mass [kg] of a moving link (MuJoCo refuses massless ones).
         min_inertia: smallest principal moment [kg m^2] of a moving link.
         joint_limits: enforce the URDF's joint limits (off by default, as in Pinocchio).
+        urdf_damping: keep the URDF's ``<dynamics damping friction>`` (viscous damping
+            [N s/m] or [N m s/rad] and dry friction loss), as MuJoCo reads them; with
+            ``False`` both are zeroed, the Pinocchio model's ``pin.aba`` dynamics.
 
     Attributes:
         robot: the Robot.
@@ -233,6 +242,7 @@ class MujocoPlant:
         min_mass: float = 1e-12,
         min_inertia: float = 1e-14,
         joint_limits: bool = False,
+        urdf_damping: bool = True,
     ) -> None:
         mujoco = _import_mujoco()
         self._mj = mujoco
@@ -248,7 +258,7 @@ class MujocoPlant:
         _positive(min_mass, "min_mass [kg]")
         _positive(min_inertia, "min_inertia [kg m^2]")
         self.robot = robot
-        prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia))
+        prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia), joint_limits)
         for link, fname in prepared.dropped:
             warnings.warn(
                 f"link {link!r}: mesh {fname!r} not found or not a format MuJoCo reads "
@@ -273,6 +283,9 @@ class MujocoPlant:
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             m.jnt_stiffness[jid] = spring.stiffness
             m.qpos_spring[m.jnt_qposadr[jid]] = spring.rest
+        if not urdf_damping:
+            m.dof_damping[:] = 0.0
+            m.dof_frictionloss[:] = 0.0
         self.data = mujoco.MjData(m)
         self._act = self.dof_index[robot.s:]
         self._full = np.zeros((m.nv, m.nv))
@@ -380,10 +393,11 @@ class MujocoPlant:
 
     def bias_forces(self, q: Any, v: Any) -> np.ndarray:
         """:math:`C(q,\\dot q)\\dot q + \\nabla V(q)` (n,): MuJoCo's ``qfrc_bias`` (Coriolis,
-        centrifugal, gravity) minus its spring and damper forces ``qfrc_passive``."""
+        centrifugal, gravity) minus its joint-spring force ``qfrc_spring`` (URDF damping, a
+        separate force ``qfrc_damper``, is not part of it)."""
         self._at(q, v)
         d = self.data
-        return (d.qfrc_bias - d.qfrc_passive)[self.dof_index].copy()
+        return (d.qfrc_bias - d.qfrc_spring)[self.dof_index].copy()
 
     def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
         """:math:`\\ddot q` (n,) with actuated forces tau (m,), MuJoCo's ``qacc``."""
