@@ -16,7 +16,7 @@ registered in pyplot's global figure list, no GUI backend is needed (rendering u
 ``plt.show()`` is never called. In a Jupyter notebook the figure shows once when it is the
 value of a cell.
 
-A trajectory is any object with the fields of :class:`pidpbc_pin.simulate.Trajectory`:
+A trajectory is any object with the fields of :class:`pidpbc_pin.simulation.Trajectory`:
 ``t (N,)``, ``q, v (N, n)``, ``u, tau (N, m)``, ``K (N, m, m)``, ``det_K (N,)``, ``H_d, U
 (N,)``, ``q_star (N, n)`` and ``coordinate_names``; the joint kinds (revolute or prismatic,
 which fix the units) come from ``traj.controller.robot`` when it is there.
@@ -336,8 +336,14 @@ def _gain_series(traj: Any, m: int) -> tuple[np.ndarray, str]:
     return np.asarray(det, dtype=float).reshape(-1), r"$\det K(q_u)$"
 
 
+def _has_gain(traj: Any) -> bool:
+    return getattr(traj, "K", None) is not None or getattr(traj, "det_K", None) is not None
+
+
 def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -> list[Any]:
-    axes = fig.subplots(layout.m + 1, 1, sharex=True, squeeze=False)[:, 0]
+    # A controller other than the PID-PBC records no u and no K: tau alone is drawn.
+    gain = any(_has_gain(it.traj) for it in items)
+    axes = fig.subplots(layout.m + int(gain), 1, sharex=True, squeeze=False)[:, 0]
     for j in range(layout.m):
         ax = axes[j]
         i = layout.s + j
@@ -346,7 +352,12 @@ def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -
             t = np.asarray(it.traj.t, dtype=float)
             u = _array(it.traj, "u", 2)
             if u is None:
-                raise ConfigurationError("the trajectory has no input u")
+                u = _array(it.traj, "tau", 2)
+                if u is None:
+                    raise ConfigurationError("the trajectory has neither u nor tau")
+                ax.plot(t, u[:, j], color=it.color, label=it.label or rf"$\tau{sub}$",
+                        gid=f"tau[{j}]")
+                continue
             ax.plot(t, u[:, j], color=it.color, label=it.label or f"$u{sub}$", gid=f"u[{j}]")
             tau = _array(it.traj, "tau", 2)
             if show_tau and tau is not None:
@@ -361,9 +372,14 @@ def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -
         ax.set_ylabel(f"$u{sub}$ {layout.names[i]} {_force_unit(layout, i)}".rstrip())
         if show_tau:
             ax.legend(fontsize="small")
+    if not gain:
+        axes[0].set_title("input")
+        return list(axes)
     ax = axes[-1]
     ylabel = "$K(q_u)$"
     for it in items:
+        if not _has_gain(it.traj):
+            continue
         series, ylabel = _gain_series(it.traj, layout.m)
         ax.plot(
             np.asarray(it.traj.t, dtype=float),
@@ -471,7 +487,7 @@ def plot_positions(
     """Positions q(t), one axes per coordinate, set points q*(t) dashed (Figs. 3, 6, 9).
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
@@ -496,7 +512,7 @@ def plot_velocities(
     """Velocities qdot(t) [rad/s] or [m/s], one axes per coordinate (Figs. 4, 7, 10).
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
@@ -520,7 +536,7 @@ def plot_input(
     that it never vanishes).
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         show_tau: also draw the applied generalised force tau (dotted), which differs from u
             by the cancelled potential term of eq. (utau).
         title: figure title.
@@ -550,7 +566,7 @@ def plot_lyapunov(
     and steps across them are not checked.
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory` with fields ``H_d`` and ``U``.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory` with fields ``H_d`` and ``U``.
         rtol: relative tolerance of the monotonicity check [-].
         atol: absolute tolerance of the monotonicity check [J].
         title: figure title.
@@ -578,7 +594,7 @@ def plot_trajectory(
     """Everything in one figure: positions, velocities, input and K, and H_d, U.
 
     Args:
-        traj: a :class:`~pidpbc_pin.simulate.Trajectory`.
+        traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
         show_tau: also draw tau beside u.
         lyapunov: add the column of :func:`plot_lyapunov` (when the trajectory has H_d or U).
