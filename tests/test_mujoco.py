@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin.errors import ConfigurationError, GainError, SimulationError, URDFError
+from pidpbc_pin.errors import ConfigurationError, GainError, URDFError
 from pidpbc_pin.models import bundled_models
 
 mujoco = pytest.importorskip("mujoco", reason="MuJoCo engine tests need pip install .[mujoco]")
@@ -26,7 +26,6 @@ mujoco = pytest.importorskip("mujoco", reason="MuJoCo engine tests need pip inst
 from pidpbc_pin.simulation.mujoco import (  # noqa: E402
     MeshWarning,
     MujocoPlant,
-    controller_tick,
     simulate_mujoco,
 )
 
@@ -44,32 +43,6 @@ TOL_BIAS = 1e-12
 TOL_QDD = 1e-8
 #: MuJoCo vs Pinocchio closed loop over 5 s at h = T = 1 ms (RK4 error of MuJoCo).
 TOL_LOOP = 1e-9
-
-
-class ProtocolPIDPBC:
-    """The engine's controller protocol on a PIDPBC (exact derivative): xi = z1."""
-
-    def __init__(self, ctrl: pp.PIDPBC) -> None:
-        self.ctrl = ctrl
-        self.robot = ctrl.robot
-        self.q_star = ctrl.q_star
-        self.state_size = ctrl.robot.m
-
-    def initial_state(self, q0, v0):
-        return self.ctrl.initial_integrator(q0)
-
-    def control(self, q, v, xi):
-        tau, yd, _ = self.ctrl.evaluate(q, v, xi)
-        return tau, yd
-
-    def __getattr__(self, name):  # y_d, lyapunov, storage... for the recorded signals
-        return getattr(self.ctrl, name)
-
-
-def protocol(ctrl):
-    """The controller itself once PIDPBC implements the protocol, else the adapter."""
-    return ctrl if hasattr(ctrl, "control") and hasattr(ctrl, "state_size") else (
-        ProtocolPIDPBC(ctrl))
 
 
 class PD:
@@ -223,13 +196,13 @@ def test_joint_limits_only_when_asked():
 def test_an_example_robot_data_urdf_with_meshes_and_damping():
     """A third-party URDF: example-robot-data's double pendulum, package:// meshes, joint
     damping 0.05 N m s/rad. Its meshes load, M and C v + grad V match Pinocchio's, and the
-    URDF's damping is kept (M qdd + C v + grad V = G tau - D v) unless urdf_damping=False
+    URDF's damping is kept (M qdd + C v + grad V = G tau - D v) unless damping=False
     (then qdd is pin.aba's)."""
     robot = pp.Robot.from_example_robot_data("double_pendulum", actuated=["joint1"])
     with warnings.catch_warnings():
         warnings.simplefilter("error", MeshWarning)
         damped = MujocoPlant(robot)
-    undamped = MujocoPlant(robot, urdf_damping=False)
+    undamped = MujocoPlant(robot, damping=False)
     assert damped.model.nmesh >= 1 and damped.dropped_meshes == ()
     np.testing.assert_array_equal(damped.model.dof_damping, [0.05, 0.05])
     np.testing.assert_array_equal(undamped.model.dof_damping, [0.0, 0.0])
@@ -386,33 +359,15 @@ def test_missing_mujoco_names_the_extra():
 
 
 # ---------------------------------------------------------------------------- the closed loop
-def test_controller_tick_is_the_trapezoidal_rule(cart):
-    """xi_k = xi_{k-1} + T/2 (y_d,k-1 + y_d,k), tau_k = tau(q_k, v_k, xi_k)."""
-    c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
-    p = protocol(c)
-    T = 0.01
-    q0, v0, q1, v1 = np.array([0.3, -0.5]), np.array([0.2, 0.1]), np.array([0.31, -0.49]), \
-        np.array([0.15, 0.12])
-    xi0 = c.initial_integrator(q0)
-    tau0, xi_first, r0 = controller_tick(p, q0, v0, xi0, None, T)
-    np.testing.assert_array_equal(xi_first, xi0)
-    np.testing.assert_array_equal(tau0, c.torque(q0, v0, xi0))
-    np.testing.assert_array_equal(r0, c.y_d(q0, v0))
-    tau1, xi1, r1 = controller_tick(p, q1, v1, xi0, r0, T)
-    np.testing.assert_allclose(xi1, xi0 + 0.5 * T * (c.y_d(q0, v0) + c.y_d(q1, v1)),
-                               rtol=1e-15, atol=1e-15)
-    np.testing.assert_array_equal(tau1, c.torque(q1, v1, xi1))
-
-
 def test_simulate_mujoco_holds_the_torque_law_of_each_tick(cart):
     """Sampled at every tick: tau[k] is the law at (q, v, z1)[k], z1 follows the trapezoidal
     rule, qdd is MuJoCo's under the held torque, and t = k T."""
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
     T = 0.01
-    tr = simulate_mujoco(protocol(c), Q0_CART, t_final=0.5, control_period=T, substeps=4,
-                         n_out=51)
+    tr = simulate_mujoco(c, Q0_CART, t_final=0.5, control_period=T, substeps=4, n_out=51)
     assert tr.success, tr.message
-    assert tr.control_period == T and tr.coordinate_names == cart.coordinate_names
+    assert tr.engine == "mujoco" and tr.control_period == T
+    assert tr.coordinate_names == cart.coordinate_names
     np.testing.assert_allclose(tr.t, T * np.arange(51), rtol=0, atol=1e-15)
     for k in range(50):
         np.testing.assert_allclose(tr.tau[k], c.torque(tr.q[k], tr.v[k], tr.z1[k]),
@@ -428,7 +383,31 @@ def test_simulate_mujoco_holds_the_torque_law_of_each_tick(cart):
     np.testing.assert_array_equal(tr.z1[-1], tr.z1[-2])
     np.testing.assert_allclose(tr.y_d[3], c.y_d(tr.q[3], tr.v[3]), rtol=1e-14)
     assert tr.H_d[5] == pytest.approx(c.lyapunov(tr.q[5], tr.v[5]), rel=1e-14)
-    assert tr.nfev == 4 * 4 * 50
+    assert tr.nfev == 4 * 4 * 50  # RK4: 4 evaluations per physics step
+
+
+def test_simulate_engine_mujoco_is_simulate_mujoco(cart):
+    c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
+    a = pp.simulate(c, Q0_CART, t_final=0.2, control_period=2e-3, n_out=11, engine="mujoco")
+    b = simulate_mujoco(c, Q0_CART, t_final=0.2, control_period=2e-3, n_out=11)
+    assert a.engine == b.engine == "mujoco"
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tau, b.tau)
+
+
+def _compare(c, q0, t_final, T=1e-3, substeps=(1, 2), n_out=51, **kw):
+    """max |x_mujoco - x_pinocchio| over the samples, per number of physics substeps."""
+    ref = pp.simulate(c, q0, t_final=t_final, n_out=n_out, control_period=T, **kw)
+    assert ref.success, ref.message
+    diffs = []
+    for sub in substeps:
+        tr = simulate_mujoco(c, q0, t_final=t_final, control_period=T, substeps=sub,
+                             n_out=n_out, **kw)
+        assert tr.success, tr.message
+        np.testing.assert_allclose(tr.t, ref.t, rtol=0, atol=1e-12)
+        diffs.append(max(np.abs(tr.q - ref.q).max(), np.abs(tr.v - ref.v).max()))
+        np.testing.assert_allclose(tr.xi, ref.xi, rtol=0, atol=100 * max(diffs[-1], 1e-13))
+    return ref, diffs
 
 
 @pytest.mark.slow
@@ -442,20 +421,50 @@ def test_agrees_with_the_pinocchio_engine(name, gains, q0):
     difference is MuJoCo's RK4 error: below TOL_LOOP and about 16x smaller at h = T/2."""
     robot = pp.load_model(name)
     c = pp.PIDPBC(robot, gains, np.zeros(robot.n))
-    T, t_final = 1e-3, 5.0
-    ref = pp.simulate(c, q0, t_final=t_final, n_out=51, control_period=T)
-    assert ref.success, ref.message
-    diffs = []
-    for substeps in (1, 2):
-        tr = simulate_mujoco(protocol(c), q0, t_final=t_final, control_period=T,
-                             substeps=substeps, n_out=51, diagnostics=False)
-        assert tr.success, tr.message
-        np.testing.assert_allclose(tr.t, ref.t, rtol=0, atol=1e-12)
-        diffs.append(max(np.abs(tr.q - ref.q).max(), np.abs(tr.v - ref.v).max()))
+    ref, diffs = _compare(c, q0, 5.0)
     assert diffs[0] <= TOL_LOOP, (name, diffs)
     assert diffs[1] <= diffs[0] / 8.0, (name, diffs)
     # the loop did something: it regulated from q0 towards q* = 0
     assert np.abs(ref.q[-1]).max() <= 0.2 * np.abs(q0).max(), ref.q[-1]
+
+
+def test_setpoints_noise_saturation_and_disturbance_as_the_pinocchio_engine(cart):
+    """The controller side is the Pinocchio engine's: a set-point change at 0.5 s (z1 jumps,
+    two samples at the change), seeded measurement noise per tick, saturated torque and a
+    constant matched disturbance give the same run to MuJoCo's RK4 error."""
+    c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
+    kw = {"setpoints": [(0.5, [-0.1])], "measurement_noise": (1e-4, 1e-3), "seed": 3,
+          "torque_limits": [6.0], "disturbance": [0.2]}
+    ref, diffs = _compare(c, Q0_CART, 1.0, substeps=(2,), n_out=21, **kw)
+    assert diffs[0] <= 1e-9, diffs
+    assert ref.setpoint_times == (0.5,) and np.count_nonzero(ref.t == 0.5) == 2
+    assert ref.torque_saturation.count > 0  # the limit was active
+
+
+def test_time_varying_disturbance_is_held_per_physics_step(cart):
+    """d(t) held over each physics step h at its midpoint value: a second-order error, about
+    4x smaller when h halves (MuJoCo's applied force is constant within a step)."""
+    c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
+    _, diffs = _compare(c, Q0_CART, 0.5, T=2e-3, substeps=(1, 2), n_out=11,
+                        disturbance=lambda t: np.array([0.5 * math.sin(20.0 * t)]))
+    assert diffs[0] <= 5e-5, diffs  # measured 1.8e-5 at h = 2 ms
+    assert 0.15 <= diffs[1] / diffs[0] <= 0.35, diffs
+
+
+def test_urdf_damping_as_the_pinocchio_engine():
+    """example-robot-data's double pendulum (damping 0.05 N m s/rad) under a user's PD law:
+    both engines apply the URDF damping (damping=True) or neither (damping=False)."""
+    robot = pp.Robot.from_example_robot_data("double_pendulum", actuated=["joint1"])
+    pd = PD(robot, kp=2.0, kd=0.5, q_star=[0.0, 0.5])
+    q0 = np.array([0.3, 0.0])
+    runs = {}
+    for damping in (True, False):
+        _, diffs = _compare(pd, q0, 2.0, substeps=(1, 2), damping=damping)
+        # a light, fast pendulum: RK4's error is larger here (2e-7 at h = 1 ms), and 16x
+        # smaller at h / 2
+        assert diffs[0] <= 1e-6 and diffs[1] <= diffs[0] / 8.0, (damping, diffs)
+        runs[damping] = simulate_mujoco(pd, q0, t_final=2.0, n_out=51, damping=damping)
+    assert np.abs(runs[True].q - runs[False].q).max() > 1e-3  # damping matters here
 
 
 def test_a_user_controller_runs_on_mujoco():
@@ -472,43 +481,50 @@ def test_a_user_controller_runs_on_mujoco():
     np.testing.assert_allclose(tr.tau[ticks, 0],
                                -20.0 * (tr.q[ticks, 1] - 0.3) - 10.0 * tr.v[ticks, 1],
                                rtol=0, atol=1e-12)
-    assert np.all(np.isnan(tr.H_d)) and np.all(np.isnan(tr.z1))  # not a PID-PBC
+    assert tr.H_d is None  # not a PID-PBC: no diagnostics
 
 
-def test_stops_are_reported(cart):
+def test_stops_are_reported():
     robot = pp.load_model("cart_pole")
+    q0 = np.array([math.pi, 0.01])
     singular = PD(robot, kp=-50.0, kd=0.0, singular_beyond=0.5)  # pushes the cart away
-    tr = simulate_mujoco(singular, np.array([math.pi, 0.01]), t_final=5.0, n_out=11)
-    assert tr.status == "singular_gain"
+    tr = simulate_mujoco(singular, q0, t_final=5.0, n_out=11)
+    assert tr.status == "singular_gain", tr.message
     assert "PD undefined" in tr.message and tr.t_end < 5.0
     assert abs(tr.q[-1, 1]) > 0.5
 
-    runaway = simulate_mujoco(PD(robot, kp=-50.0, kd=0.0), np.array([math.pi, 0.01]),
-                              t_final=5.0, n_out=11, max_state_norm=10.0)
+    runaway = simulate_mujoco(PD(robot, kp=-50.0, kd=0.0), q0, t_final=5.0, n_out=11,
+                              max_state_norm=10.0)
     assert runaway.status == "diverged", runaway.message
     assert "max(|q|, |v|) reached 10" in runaway.message
 
     class WithMargin(PD):
-        stop_status = "left_the_domain"
+        stop_status = "singular_gain"
 
         def stop_margin(self, q, v, xi):
             return 0.2 - abs(q[1])
 
-    margin = simulate_mujoco(WithMargin(robot, kp=-50.0, kd=0.0), np.array([math.pi, 0.01]),
-                             t_final=5.0, n_out=11)
-    assert margin.status == "left_the_domain"
-    assert 0.2 <= abs(margin.q[-1, 1]) <= 0.25
+    margin = simulate_mujoco(WithMargin(robot, kp=-50.0, kd=0.0), q0, t_final=5.0, n_out=11)
+    assert margin.status == "singular_gain", margin.message
+    # stops at the first tick past 1e-3 of the initial margin 0.19
+    assert 0.2 - 0.19e-3 <= abs(margin.q[-1, 1]) <= 0.21, margin.q[-1]
 
 
 def test_simulate_mujoco_rejects_bad_arguments(cart):
-    p = protocol(pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2)))
-    with pytest.raises(ConfigurationError, match="whole number of control periods"):
-        simulate_mujoco(p, Q0_CART, t_final=1.0005, control_period=1e-3)
+    c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
+    with pytest.raises(ConfigurationError, match="multiples of its physics step"):
+        simulate_mujoco(c, Q0_CART, t_final=1.0005, control_period=1e-3)
+    with pytest.raises(ConfigurationError, match="multiples of its physics step"):
+        simulate_mujoco(c, Q0_CART, t_final=1.0, t_eval=[0.0, 0.0105, 1.0])
     with pytest.raises(ConfigurationError, match="substeps"):
-        simulate_mujoco(p, Q0_CART, t_final=1.0, substeps=0)
-    with pytest.raises(ConfigurationError, match="n_out"):
-        simulate_mujoco(p, Q0_CART, t_final=1.0, n_out=1)
+        simulate_mujoco(c, Q0_CART, t_final=1.0, substeps=0)
+    with pytest.raises(ConfigurationError, match="max_step"):
+        simulate_mujoco(c, Q0_CART, t_final=1.0, max_step=1e-4)
     with pytest.raises(ConfigurationError, match=r"q0 has shape \(3,\)"):
-        simulate_mujoco(p, np.zeros(3), t_final=1.0)
-    with pytest.raises(SimulationError, match="plant coordinates"):
-        simulate_mujoco(p, Q0_CART, t_final=1.0, plant=pp.load_model("cart_pole"))
+        simulate_mujoco(c, np.zeros(3), t_final=1.0)
+    with pytest.raises(ConfigurationError, match="plant"):
+        simulate_mujoco(c, Q0_CART, t_final=1.0, plant=pp.load_model("cart_pole"))
+    with pytest.raises(ConfigurationError, match="control_period"):
+        pp.simulate(c, Q0_CART, t_final=1.0, engine="mujoco")
+    with pytest.raises(ConfigurationError, match="record_dissipation"):
+        simulate_mujoco(c, Q0_CART, t_final=1.0, record_dissipation=True)

@@ -284,3 +284,13 @@ def simulate(
         )
     return runner(opts)
 
+
+
+def _run_mujoco(o: Options) -> Trajectory:
+    """``engine="mujoco"``, imported on first use (the optional extra pidpbc_pin[mujoco])."""
+    from .mujoco import run_mujoco
+
+    return run_mujoco(o)
+
+
+ENGINES.setdefault("mujoco", _run_mujoco)

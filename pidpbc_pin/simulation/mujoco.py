@@ -3,11 +3,13 @@
 :class:`MujocoPlant` loads the URDF a :class:`~pidpbc_pin.Robot` was built from into
 MuJoCo (``mujoco.MjModel.from_xml_string`` with a ``<mujoco><compiler/></mujoco>`` block)
 and exposes its state in the paper's coordinate order q = (q_u, q_a).
-:func:`simulate_mujoco` closes the loop with any controller of the engine's protocol
-(:class:`~pidpbc_pin.simulation.protocol.Controller`) as a digital controller would: the
-torque is computed at the control ticks :math:`t_k = kT`, held over the tick (zero-order
-hold) and MuJoCo integrates the motion with its fixed-step RK4 integrator, ``substeps``
-physics steps per tick.
+:func:`run_mujoco` is the engine behind ``simulate(ctrl, q0, control_period=T,
+engine="mujoco")`` (and :func:`simulate_mujoco`, the same call with MuJoCo's defaults): it
+closes the loop with any controller of the engine's protocol
+(:class:`~pidpbc_pin.simulation.protocol.Controller`) as a digital controller would, with
+the Pinocchio engine's own sampled-data controller side: the torque is computed at the
+ticks :math:`t_k = kT`, held over the tick (zero-order hold), while MuJoCo integrates the
+motion with its fixed-step RK4 integrator, ``substeps`` physics steps per tick.
 
 What the MuJoCo model keeps and drops, so that it is the same mechanism as Pinocchio's
 (eq. lagr: :math:`M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\tau`):
@@ -25,8 +27,9 @@ What the MuJoCo model keeps and drops, so that it is the same mechanism as Pinoc
   MuJoCo's **auto-reset** on a bad acceleration is disabled so that a diverging run shows
   as NaN instead of silently restarting; no actuators, armature or damping are added, the
   torque enters as a generalised force (``qfrc_applied``). A URDF's ``<dynamics damping
-  friction>`` is kept as MuJoCo reads it, since the URDF asks for it (``pin.aba`` ignores
-  it: ``urdf_damping=False`` gives the same undamped mechanism);
+  friction>`` is kept as MuJoCo reads it, since the URDF asks for it (``damping=False``,
+  ``friction=False`` drop them; the Pinocchio engine applies the damping, not the
+  friction, and ``simulate(..., engine="mujoco")`` does the same);
 - **continuous joints** are MuJoCo hinges (an angle, as the library's minimal coordinates);
 - **meshes**: ``package://`` and relative file names are resolved against the Robot's
   package directories and the URDF's folder; a visual or collision element whose mesh is
@@ -50,9 +53,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigurationError, GainError, PidPbcError, SimulationError, URDFError
+from ..errors import ConfigurationError, SimulationError, URDFError
 
-__all__ = ["MeshWarning", "MujocoPlant", "controller_tick", "simulate_mujoco"]
+__all__ = ["MeshWarning", "MujocoPlant", "run_mujoco", "simulate_mujoco"]
 
 #: Mesh formats MuJoCo decodes.
 _MESH_FORMATS = (".stl", ".obj", ".msh")
@@ -220,9 +223,9 @@ class MujocoPlant:
         min_mass: smallest mass [kg] of a moving link (MuJoCo refuses massless ones).
         min_inertia: smallest principal moment [kg m^2] of a moving link.
         joint_limits: enforce the URDF's joint limits (off by default, as in Pinocchio).
-        urdf_damping: keep the URDF's ``<dynamics damping friction>`` (viscous damping
-            [N s/m] or [N m s/rad] and dry friction loss), as MuJoCo reads them; with
-            ``False`` both are zeroed, the Pinocchio model's ``pin.aba`` dynamics.
+        damping: keep the URDF's ``<dynamics damping>`` (viscous, [N s/m] or
+            [N m s/rad]), as MuJoCo reads it; ``False`` zeroes it (``pin.aba``'s dynamics).
+        friction: keep the URDF's ``<dynamics friction>`` (MuJoCo's dry friction loss).
 
     Attributes:
         robot: the Robot.
@@ -242,7 +245,8 @@ class MujocoPlant:
         min_mass: float = 1e-12,
         min_inertia: float = 1e-14,
         joint_limits: bool = False,
-        urdf_damping: bool = True,
+        damping: bool = True,
+        friction: bool = True,
     ) -> None:
         mujoco = _import_mujoco()
         self._mj = mujoco
@@ -283,8 +287,9 @@ class MujocoPlant:
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             m.jnt_stiffness[jid] = spring.stiffness
             m.qpos_spring[m.jnt_qposadr[jid]] = spring.rest
-        if not urdf_damping:
+        if not damping:
             m.dof_damping[:] = 0.0
+        if not friction:
             m.dof_frictionloss[:] = 0.0
         self.data = mujoco.MjData(m)
         self._act = self.dof_index[robot.s:]
@@ -429,125 +434,183 @@ def _vector(x: Any, size: int, what: str, names: Any = ()) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------- the loop
-def controller_tick(
-    ctrl: Any,
-    q: np.ndarray,
-    v: np.ndarray,
-    xi: np.ndarray,
-    rate: np.ndarray | None,
-    T: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One tick of a sampled-data controller: advance its state, then compute the torque.
+class _Stopped(Exception):
+    def __init__(self, stop: Any) -> None:
+        super().__init__(stop.status)
+        self.stop = stop
 
-    With :math:`r_{k-1} = \\dot\\xi(q_{k-1}, \\dot q_{k-1}, \\xi_{k-1})` the rate of the
-    previous tick, the state is advanced by the trapezoidal rule with Heun's predictor,
 
-    .. math::
+class _MujocoRun:
+    """The sampled-data loop of the engine's :class:`ClosedLoop` with MuJoCo as the plant.
 
-        \\tilde\\xi = \\xi_{k-1} + T r_{k-1}, \\qquad
-        \\xi_k = \\xi_{k-1} + \\tfrac T2\\,\\big(r_{k-1} + \\dot\\xi(q_k, \\dot q_k,
-        \\tilde\\xi)\\big), \\qquad \\tau_k = \\tau(q_k, \\dot q_k, \\xi_k),
-
-    which for rates that do not depend on :math:`\\xi` (PID-PBC's integrator,
-    :math:`\\dot z_1 = y_d`, eq. pidcon1) is exactly the Pinocchio engine's Tustin update
-    :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k})`. At the first tick
-    (``rate is None``) the state is kept.
-
-    Args:
-        ctrl: a controller of the engine's protocol.
-        q, v: measured state at :math:`t_k` (n,).
-        xi: controller state of the previous tick (state_size,).
-        rate: :math:`r_{k-1}` (state_size,), or None at the first tick.
-        T: control period [s].
-
-    Returns:
-        (tau_k (m,), xi_k (state_size,), r_k (state_size,)), where :math:`r_k =
-        \\dot\\xi(q_k, \\dot q_k, \\xi_k)` is the ``rate`` of the next tick.
+    The controller side (measurement noise, ``sampled_update`` or the held-rate rule, set
+    point switches, records) is the Pinocchio engine's own; only the motion between two
+    instants comes from ``mj_step``.
     """
-    if rate is not None and xi.size:
-        _, r_pred = ctrl.control(q, v, xi + T * rate)
-        xi = xi + 0.5 * T * (rate + np.asarray(r_pred, dtype=float))
-    tau, r_k = ctrl.control(q, v, xi)
-    return np.asarray(tau, dtype=float), xi, np.asarray(r_k, dtype=float)
+
+    def __init__(self, loop: Any, plant: MujocoPlant, report: Any) -> None:
+        from .sampled import _Ticker
+
+        self.loop, self.plant, self.report = loop, plant, report
+        self.ticker = _Ticker(loop)
+        self.h = plant.timestep
+        self.i = 0  # physics steps taken
+        self.qdd: list[np.ndarray] = []
+        p = loop.plant  # the engine's Plant: saturation and disturbance
+        self.d_fun = p._d_fun
+        self.d_const = p._d_const
+        self.applied = np.zeros(loop.m)
+
+    def index(self, t: float) -> int:
+        k = round(t / self.h)
+        if abs(k * self.h - t) > 1e-6 * self.h:
+            raise ConfigurationError(
+                f"engine='mujoco' can stop only at multiples of its physics step h = "
+                f"{self.h!r} s (control_period / substeps); t = {t!r} s is not one: choose "
+                "output times, set-point times and t_final on that grid"
+            )
+        return int(k)
+
+    def apply(self) -> None:
+        """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
+        loop, plant = self.loop, self.plant
+        tau = loop.plant.saturate(loop.held_tau)
+        self.applied = tau if self.d_const is None else tau + self.d_const
+        plant.data.qfrc_applied[plant._act] = self.applied
+
+    def advance(self, t: float, x: np.ndarray) -> None:
+        """Step MuJoCo to time t, read the state into x, stop the run if it must."""
+        k = self.index(t) - self.i
+        plant = self.plant
+        mj, m, d = plant._mj, plant.model, plant.data
+        if k > 0:
+            if self.d_fun is None:
+                mj.mj_step(m, d, k)
+            else:  # d(t) held over each physics step at its midpoint value
+                for j in range(k):
+                    extra = np.asarray(self.d_fun((self.i + j + 0.5) * self.h), dtype=float)
+                    d.qfrc_applied[plant._act] = self.applied + extra
+                    mj.mj_step(m, d)
+            self.i += k
+        n = self.loop.n
+        x[:n] = d.qpos[plant.qpos_index]
+        x[n:2 * n] = d.qvel[plant.dof_index]
+        self.check(t, x)
+        if self.report is not None:
+            self.report(t)
+
+    def check(self, t: float, x: np.ndarray) -> None:
+        from .closed_loop import Stop
+
+        loop, n = self.loop, self.loop.n
+        xs = x[:2 * n]
+        bound = loop.opts.max_state_norm
+        if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
+            if not np.all(np.isfinite(xs)):
+                raise _Stopped(Stop("nan", t, x.copy(), "the MuJoCo state"))
+            if float(np.max(np.abs(xs))) >= bound:
+                raise _Stopped(Stop("diverged", t, x.copy(), ""))
+        if loop.watch and not loop.stop_event(t, x) > 0.0:
+            raise _Stopped(Stop(loop.stop_status, t, x.copy(), ""))
+
+    def record(self, t: float, x: np.ndarray) -> None:
+        plant = self.plant
+        plant._mj.mj_forward(plant.model, plant.data)  # qacc under the applied force
+        self.loop.record(t, x)
+        self.qdd.append(plant.data.qacc[plant.dof_index].copy())
+
+    def tick(self, t: float, x: np.ndarray) -> None:
+        from .closed_loop import NonFinite, Stop
+
+        try:
+            self.ticker.tick(t, x)
+        except NonFinite as exc:
+            raise _Stopped(Stop(exc.status, exc.t, exc.x, exc.what)) from exc
+        self.apply()
+
+    def run(self) -> Any:
+        """Run every segment; returns the engine's ``Stop`` or None."""
+        from .sampled import _ticks
+
+        loop = self.loop
+        o = loop.opts
+        grid = o.grid
+        grid_set = set(grid.tolist())
+        x = loop.initial_state()
+        try:
+            self.index(o.t_final)
+            for seg in range(len(o.controllers)):
+                ta, tb = o.bounds[seg], o.bounds[seg + 1]
+                if seg > 0:
+                    loop.switch(seg, x)
+                ticks = _ticks(ta, tb, o.period, grid)
+                tick_set = set(ticks)
+                inner = grid[(grid > ta) & (grid < tb)].tolist()
+                for te in sorted(set([ta] + ticks + inner)):
+                    self.advance(te, x)
+                    if te in tick_set:
+                        self.tick(te, x)
+                    if te == ta or te in grid_set:
+                        self.record(te, x)
+                self.advance(tb, x)
+                self.record(tb, x)
+        except _Stopped as stopped:
+            return stopped.stop
+        return None
 
 
-@dataclass
-class _Record:
-    """Samples of the closed loop at output ticks (lists of rows)."""
+def run_mujoco(o: Any) -> Any:
+    """``simulate(..., engine="mujoco")``: the sampled-data closed loop on MuJoCo.
 
-    t: list[float]
-    q: list[np.ndarray]
-    v: list[np.ndarray]
-    qdd: list[np.ndarray]
-    tau: list[np.ndarray]
-    xi: list[np.ndarray]
+    ``o`` are the engine's validated options (:class:`~pidpbc_pin.simulation.options.Options`).
+    The controller runs as in the Pinocchio engine's sampled-data mode (same ticks, same
+    state update, measurement noise, set-point switches, saturation and records); between
+    instants MuJoCo integrates the plant's URDF with RK4 at the physics step
+    :math:`h = T / \\lceil T / \text{max\\_step} \rceil` (h = T by default). Every
+    output time, set-point time and ``t_final`` must be a multiple of h. A time-varying
+    disturbance is held over each physics step at its value at the step's midpoint (an
+    O(h^2) error: MuJoCo's applied force is constant within a step); the URDF's damping
+    follows ``damping``,
+    its dry friction is left out (the Pinocchio engine has none). ``qdd`` is MuJoCo's
+    acceleration; ``method``, ``rtol``, ``atol``, ``max_steps`` do not apply. Stops are
+    detected at the output times and ticks.
 
-    def add(self, t: float, plant: MujocoPlant, tau: np.ndarray, xi: np.ndarray) -> None:
-        d = plant.data
-        plant._mj.mj_forward(plant.model, d)  # qacc at this state with tau applied
-        self.t.append(t)
-        self.q.append(d.qpos[plant.qpos_index].copy())
-        self.v.append(d.qvel[plant.dof_index].copy())
-        self.qdd.append(d.qacc[plant.dof_index].copy())
-        self.tau.append(np.array(tau, dtype=float))
-        self.xi.append(np.array(xi, dtype=float))
-
-
-def _stop_reason(q: np.ndarray, v: np.ndarray, xi: np.ndarray, bound: float,
-                 margin: Any, status: str) -> tuple[str, str] | None:
-    """Why the run stops at this tick, or None. ``margin`` is ctrl.stop_margin or None."""
-    if not float(q @ q + v @ v) < bound * bound:  # cheap test first: NaN fails it too
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
-            return "nan", "the MuJoCo state became NaN or inf"
-        if max(float(np.max(np.abs(q))), float(np.max(np.abs(v)))) >= bound:
-            return "diverged", f"the state diverged: max(|q|, |v|) reached {bound:g}"
-    if margin is not None and not float(margin(q, v, xi)) > 0.0:
-        return status, "the controller's stop condition (stop_margin <= 0)"
-    return None
-
-
-def _loop(ctrl: Any, plant: MujocoPlant, xi: np.ndarray, T: float, ticks: int,
-          out: np.ndarray, bound: float) -> tuple[_Record, str, str, float]:
-    """Run ``ticks`` control ticks, recording at tick indices ``out``.
-
-    Returns (record, status, reason of a stop, time of the stop or of the end [s]).
+    Raises:
+        ConfigurationError: no ``control_period`` (MuJoCo steps a sampled-data loop),
+            ``record_dissipation``, or instants off the physics-step grid.
     """
-    rec = _Record([], [], [], [], [], [])
-    mj, m, d = plant._mj, plant.model, plant.data
-    qi, di, act = plant.qpos_index, plant.dof_index, plant._act
-    k_sub = plant.steps_for(T)
-    rate: np.ndarray | None = None
-    tau = np.zeros(plant.robot.m)
-    j = 0
-    status, why, k = "success", "", 0
-    margin = getattr(ctrl, "stop_margin", None)
-    stop_status = str(getattr(ctrl, "stop_status", "singular_gain"))
-    for k in range(ticks + 1):
-        q, v = d.qpos[qi], d.qvel[di]
-        stop = _stop_reason(q, v, xi, bound, margin, stop_status)
-        if stop is None and k < ticks:
-            try:
-                tau, xi, rate = controller_tick(ctrl, q, v, xi, rate, T)
-            except (GainError, np.linalg.LinAlgError) as exc:
-                stop = (stop_status, f"the control law ({exc})")
-            except PidPbcError as exc:
-                stop = ("nan", f"the controller ({exc})")
-            else:
-                if not (math.isfinite(float(tau @ tau)) or np.all(np.isfinite(tau))):
-                    stop = ("nan", f"the controller's torque ({tau})")
-                else:
-                    d.qfrc_applied[act] = tau  # held over [t_k, t_k + T)
-        if stop is not None:
-            status, why = stop
-            if np.all(np.isfinite(q)) and np.all(np.isfinite(v)):
-                rec.add(k * T, plant, tau, xi)
-            break
-        if j < out.size and out[j] == k:
-            rec.add(k * T, plant, tau, xi)
-            j += 1
-        if k < ticks:
-            mj.mj_step(m, d, k_sub)
-    return rec, status, why, k * T
+    from .assemble import assemble
+    from .closed_loop import ClosedLoop
+    from .engine import _check_initial_law, _message, _progress
+
+    if o.period <= 0.0:
+        raise ConfigurationError(
+            "engine='mujoco' closes the loop at a fixed control period: pass "
+            "control_period=T [s] (e.g. 1e-3)"
+        )
+    if o.record_dissipation:
+        raise ConfigurationError("record_dissipation is not available with engine='mujoco'")
+    _check_initial_law(o)
+    substeps = max(1, math.ceil(o.period / o.max_step - 1e-9))
+    plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping,
+                        friction=False)
+    plant.reset(o.q0, o.v0)
+    loop = ClosedLoop(o)
+    run = _MujocoRun(loop, plant, _progress(o))
+    wall0 = time.perf_counter()
+    with np.errstate(over="ignore", invalid="ignore"):
+        stop = run.run()
+    wall = time.perf_counter() - wall0
+    status, message = _message(loop, stop)
+    if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
+        if not loop.records.t or stop.t > loop.records.t[-1]:
+            run.record(stop.t, stop.x)
+    traj = assemble(loop, status, message, wall)
+    traj.qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
+    traj.engine = "mujoco"
+    stages = 4 if plant.model.opt.integrator == plant._mj.mjtIntegrator.mjINT_RK4 else 1
+    traj.nfev = stages * run.i
+    return traj
 
 
 def simulate_mujoco(
@@ -555,174 +618,46 @@ def simulate_mujoco(
     q0: Any,
     v0: Any = None,
     t_final: float = 10.0,
+    setpoints: Any = (),
     *,
     control_period: float = 1e-3,
     substeps: int = 1,
-    n_out: int = 1001,
-    plant: Any = None,
-    max_state_norm: float = 1e4,
-    diagnostics: bool = True,
+    **options: Any,
 ) -> Any:
     """Closed loop of a protocol controller and the robot's URDF simulated by MuJoCo.
 
-    At every tick :math:`t_k = kT` the controller measures :math:`(q, \\dot q)(t_k)`,
-    advances its state (:func:`controller_tick`: trapezoidal rule, the Pinocchio engine's
-    sampled-data update) and computes :math:`\\tau_k`, held constant over
-    :math:`[t_k, t_{k+1})` (zero-order hold) while MuJoCo integrates eq. lagr with RK4,
-    ``substeps`` physics steps of :math:`h = T/\\text{substeps}` per tick.
-
-    The result is a :class:`~pidpbc_pin.simulate.Trajectory` sampled at ``n_out`` ticks
-    :math:`t = kT` (the equally spaced times rounded to ticks), with the fields of the
-    Pinocchio engine's sampled-data runs: ``tau`` and ``z1`` are the held values of the
-    tick, ``qdd`` MuJoCo's acceleration under them. ``z1`` is the first m entries of the
-    controller state (all of it for PID-PBC's exact derivative), ``z2`` the next m when
-    the state has 2m entries; ``u``, ``y_d``, ``K``, ``H_d``, ``U`` come from the
-    controller's ``input_u``, ``y_d``, ``nonlinear_gain``, ``lyapunov``, ``storage`` when
-    it has them (PID-PBC) and ``diagnostics`` is true, NaN otherwise.
+    ``simulate(ctrl, q0, v0, t_final, setpoints, control_period=T, engine="mujoco",
+    max_step=T / substeps, **options)``: at every tick :math:`t_k = kT` the controller
+    measures :math:`(q, \\dot q)(t_k)`, advances its state by the Pinocchio engine's rule
+    (``sampled_update``; PID-PBC: Tustin, :math:`z_{1,k} = z_{1,k-1} + \tfrac T2 (y_{d,k-1}
+    + y_{d,k})`) and computes :math:`\tau_k`, held over :math:`[t_k, t_{k+1})` (zero-order
+    hold) while MuJoCo integrates eq. lagr with RK4, ``substeps`` physics steps of
+    :math:`h = T/\text{substeps}` per tick (see :func:`run_mujoco`).
 
     Args:
-        ctrl: a controller of the engine's protocol (``robot``, ``q_star``,
-            ``state_size``, ``initial_state``, ``control``; optional ``stop_margin``).
-        q0: initial configuration (n,) [m]/[rad], order ``ctrl.robot.coordinate_names``.
-        v0: initial velocity (n,) [m/s]/[rad/s]; default zero.
-        t_final: final time [s], a whole number of control periods.
+        ctrl: a controller of the engine's protocol (a :class:`~pidpbc_pin.PIDPBC`, ...).
+        q0, v0: initial state (n,) [m]/[rad], [m/s]/[rad/s], order
+            ``ctrl.robot.coordinate_names``; v0 = 0 by default.
+        t_final: final time [s], a multiple of the physics step.
+        setpoints: set-point changes ``[(t, q_star), ...]`` as in ``simulate``.
         control_period: T [s].
-        substeps: physics steps per control period (>= 1).
-        n_out: number of output samples (>= 2), at most one per tick.
-        plant: the Robot to move (default ``ctrl.robot``; same coordinates), or a ready
-            :class:`MujocoPlant` whose timestep divides T.
-        max_state_norm: bound on :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` that stops
-            the run as ``"diverged"``.
-        diagnostics: compute the controller's signals (``u``, ``y_d``, ``K``, ``H_d``, ``U``)
-            at the samples.
+        substeps: physics steps per control period (an integer >= 1).
+        options: any other keyword of :func:`~pidpbc_pin.simulate` (``n_out``, ``t_eval``,
+            ``plant``, ``damping``, ``disturbance``, ``measurement_noise``, ``seed``,
+            ``torque_limits``, ``det_threshold``, ``max_state_norm``, ``progress``...).
 
     Returns:
-        The :class:`~pidpbc_pin.simulate.Trajectory`; ``status`` is ``"success"``,
-        ``"singular_gain"`` (the control law raised ``GainError`` or the stop margin fell
-        to 0), ``"diverged"`` or ``"nan"``, and ``message`` names the time and state.
-
-    Raises:
-        ConfigurationError: shapes, non-finite values, T, t_final, substeps or n_out.
-        SimulationError: mujoco not installed, or the plant's coordinates differ.
-        URDFError: MuJoCo refuses the URDF (the message gives MuJoCo's reason).
+        The :class:`~pidpbc_pin.simulation.Trajectory` (``engine == "mujoco"``).
     """
-    robot = ctrl.robot
-    names = tuple(robot.coordinate_names)
-    q0 = _vector(q0, robot.n, "q0", names).copy()
-    v0 = np.zeros(robot.n) if v0 is None else _vector(v0, robot.n, "v0", names).copy()
-    T, ticks, out = _schedule(control_period, t_final, substeps, n_out)
-    plant = _plant_for(plant, robot, T / int(substeps))
-    xi = np.asarray(ctrl.initial_state(q0, v0), dtype=float).reshape(-1).copy()
-    if xi.shape != (int(ctrl.state_size),):
-        raise ConfigurationError(
-            f"ctrl.initial_state returned shape {xi.shape}; expected ({ctrl.state_size},)"
-        )
-    plant.reset(q0, v0)
-    wall0 = time.perf_counter()
-    rec, status, why, t_stop = _loop(ctrl, plant, xi, T, ticks, out, float(max_state_norm))
-    wall = time.perf_counter() - wall0
-    message = f"reached t_final = {ticks * T:g} s"
-    if status != "success":
-        recorded = bool(rec.t) and rec.t[-1] == t_stop
-        where = (np.array2string(rec.q[-1], precision=6, separator=", ") if recorded
-                 else "not finite")
-        message = f"{why} at t = {t_stop:.6g} s, q = {where} {names}"
-    stages = 4 if plant.model.opt.integrator == plant._mj.mjtIntegrator.mjINT_RK4 else 1
-    nfev = stages * plant.steps_for(T) * round(t_stop / T)
-    return _trajectory(ctrl, rec, status, message, T, nfev, wall, diagnostics)
+    from .engine import simulate
 
-
-def _schedule(control_period: Any, t_final: Any, substeps: Any, n_out: Any
-              ) -> tuple[float, int, np.ndarray]:
-    T = _positive(control_period, "control_period [s]")
-    t_final = _positive(t_final, "t_final [s]")
-    ticks = round(t_final / T)
-    if ticks < 1 or abs(ticks * T - t_final) > 1e-9 * t_final:
-        raise ConfigurationError(
-            f"t_final = {t_final!r} s must be a whole number of control periods "
-            f"T = {T!r} s"
-        )
-    if not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+    if isinstance(substeps, (bool, np.bool_)) or not (
+            isinstance(substeps, (int, np.integer)) and substeps >= 1):
         raise ConfigurationError(f"substeps must be an integer >= 1, got {substeps!r}")
-    if not (isinstance(n_out, (int, np.integer)) and 2 <= n_out):
-        raise ConfigurationError(f"n_out must be an integer >= 2, got {n_out!r}")
-    out = np.unique(np.round(np.linspace(0, ticks, int(n_out))).astype(int))
-    return T, int(ticks), out
-
-
-def _plant_for(plant: Any, robot: Any, h: float) -> MujocoPlant:
-    if plant is None:
-        plant = robot
-    if not isinstance(plant, MujocoPlant):
-        if tuple(getattr(plant, "coordinate_names", ())) != tuple(robot.coordinate_names):
-            raise SimulationError(
-                f"plant coordinates {tuple(getattr(plant, 'coordinate_names', ()))} differ "
-                f"from the controller's {tuple(robot.coordinate_names)}"
-            )
-        return MujocoPlant(plant, timestep=h)
-    if tuple(plant.robot.coordinate_names) != tuple(robot.coordinate_names):
-        raise SimulationError(
-            f"plant coordinates {plant.robot.coordinate_names} differ from the controller's "
-            f"{robot.coordinate_names}"
+    if "max_step" in options or "engine" in options:
+        raise ConfigurationError(
+            "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
         )
-    return plant
-
-
-def _signals(ctrl: Any, q: np.ndarray, v: np.ndarray, tau: np.ndarray, z1: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, float]:
-    """(u, y_d, K, H_d, U) at one sample, NaN where the controller lacks the method."""
-    m = tau.shape[0]
-    nan = np.full(m, np.nan)
-
-    def call(name: str, *args: Any, default: Any) -> Any:
-        f = getattr(ctrl, name, None)
-        if f is None or (name == "storage" and not np.all(np.isfinite(z1))):
-            return default
-        try:
-            return f(*args)
-        except PidPbcError:
-            return default
-
-    u = np.asarray(call("input_u", q, tau, default=nan), dtype=float)
-    yd = np.asarray(call("y_d", q, v, default=nan), dtype=float)
-    K = np.asarray(call("nonlinear_gain", q, default=np.full((m, m), np.nan)),
-                   dtype=float).reshape(m, m)
-    H_d = float(call("lyapunov", q, v, default=np.nan))
-    U = float(call("storage", q, v, z1, default=np.nan))
-    return u, yd, K, H_d, U
-
-
-def _det(K: np.ndarray) -> np.ndarray:
-    out = np.full(K.shape[0], np.nan)
-    finite = np.all(np.isfinite(K), axis=(1, 2))
-    if np.any(finite):
-        out[finite] = np.linalg.det(K[finite])
-    return out
-
-
-def _trajectory(ctrl: Any, rec: _Record, status: str, message: str, T: float, nfev: int,
-                wall: float, diagnostics: bool) -> Any:
-    from ..simulate import Trajectory
-
-    robot = ctrl.robot
-    n, m, N = robot.n, robot.m, len(rec.t)
-    xi = np.array(rec.xi, dtype=float).reshape(N, -1)
-    z1 = xi[:, :m] if xi.shape[1] >= m else np.full((N, m), np.nan)
-    z2 = xi[:, m:2 * m] if xi.shape[1] == 2 * m else None
-    tau = np.array(rec.tau, dtype=float).reshape(N, m)
-    q, v = np.array(rec.q).reshape(N, n), np.array(rec.v).reshape(N, n)
-    u, yd = np.full((N, m), np.nan), np.full((N, m), np.nan)
-    K = np.full((N, m, m), np.nan)
-    H_d, U = np.full(N, np.nan), np.full(N, np.nan)
-    if diagnostics:
-        for k in range(N):
-            u[k], yd[k], K[k], H_d[k], U[k] = _signals(ctrl, q[k], v[k], tau[k], z1[k])
-    return Trajectory(
-        t=np.array(rec.t, dtype=float), q=q, v=v, qdd=np.array(rec.qdd).reshape(N, n),
-        tau=tau, u=u, z1=z1, z2=z2, y_d=yd, K=K,
-        det_K=_det(K), H_d=H_d, U=U,
-        q_star=np.tile(np.asarray(ctrl.q_star, dtype=float), (N, 1)),
-        status=status, message=message, coordinate_names=tuple(robot.coordinate_names),
-        robot_name=str(getattr(robot, "name", "")), control_period=T, form="integrator",
-        nfev=nfev, wall_time=wall, controller=ctrl,
-    )
+    T = _positive(control_period, "control_period [s]")
+    return simulate(ctrl, q0, v0, t_final, setpoints, control_period=T,
+                    max_step=T / int(substeps), engine="mujoco", **options)
