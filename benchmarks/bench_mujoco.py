@@ -5,15 +5,18 @@ overhead crane, at a 1 kHz control rate (T = 1 ms, one RK4 physics step per tick
 ``--t-final`` seconds, each wall time the minimum over ``--repeats`` runs:
 
 1. **simulate_mujoco / mj_step**: one tick of :func:`simulate_mujoco` (the loop's wall time,
-   ``Trajectory.wall_time``, and the whole call with its recorded signals, over the number
-   of ticks) against one ``mujoco.mj_step`` alone (a Python loop of ``mj_step`` with a
-   constant applied force, the floor any MuJoCo loop driven from Python pays);
+   ``Trajectory.wall_time``, and the whole call, over the number of ticks; the recorded
+   diagnostics H_d, U... are deferred to their first access, timed apart) against one
+   ``mujoco.mj_step`` alone (a Python loop of ``mj_step`` with a constant applied force,
+   the floor any MuJoCo loop driven from Python pays);
 2. **Pinocchio engine / MuJoCo loop**: ``pp.simulate(ctrl, q0, control_period=1e-3)``
    (the Pinocchio engine's sampled-data mode, scipy DOP853 between ticks) against a bare
-   MuJoCo 1 kHz loop under the same torque law (per tick: y_d, the trapezoidal update of
-   z1, the torque, ``mj_step``; y_d and tau from ``ctrl.evaluate``). The issue's aim is
-   <= 2.
-3. **MuJoCo loop / mj_step**: what the torque law adds to a MuJoCo tick.
+   MuJoCo 1 kHz loop under the same torque law and update (per tick:
+   ``ctrl.sampled_update``, ``mj_step``). The issue's aim is <= 2.
+3. **MuJoCo loop / mj_step**: what the torque law adds to a MuJoCo tick;
+4. **the loop's own cost**: simulate_mujoco against a bare loop under a PD law that costs
+   almost nothing (what the engine's bookkeeping adds per tick: measurement, held state,
+   stop checks, records).
 
 Usage::
 
@@ -48,24 +51,6 @@ CASES = {
 }
 
 
-class Protocol:
-    """The engine's controller protocol on a PIDPBC (until PIDPBC implements it)."""
-
-    def __init__(self, ctrl: pp.PIDPBC) -> None:
-        self.ctrl, self.robot, self.q_star = ctrl, ctrl.robot, ctrl.q_star
-        self.state_size = ctrl.robot.m
-
-    def initial_state(self, q0, v0):
-        return self.ctrl.initial_integrator(q0)
-
-    def control(self, q, v, xi):
-        tau, yd, _ = self.ctrl.evaluate(q, v, xi)
-        return tau, yd
-
-    def __getattr__(self, name):
-        return getattr(self.ctrl, name)
-
-
 def _best(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
     best, out = math.inf, None
     for _ in range(repeats):
@@ -87,23 +72,42 @@ def mj_step_loop(plant: MujocoPlant, ticks: int) -> None:
 
 
 def mujoco_law_loop(plant: MujocoPlant, ctrl: pp.PIDPBC, q0: np.ndarray, ticks: int) -> None:
-    """A bare 1 kHz MuJoCo loop under the PID-PBC: y_d, trapezoidal z1, torque, mj_step.
-
-    y_d and tau come from ``ctrl.evaluate`` (one pass over the dynamics, compiled kernel),
-    the cheapest exact way: y_d at the new state, then tau at the updated z1.
-    """
+    """A bare 1 kHz MuJoCo loop under the PID-PBC: per tick the controller's own
+    ``sampled_update`` (Tustin on z1, the torque at the new z1), then ``mj_step``."""
     m, d = plant.model, plant.data
     qi, di, act = plant.qpos_index, plant.dof_index, plant._act
     plant.reset(q0)
-    z1 = ctrl.initial_integrator(q0)
-    y_prev = None
+    xi = ctrl.initial_state(q0, np.zeros(plant.robot.n))
+    memory = None
     for _ in range(ticks):
-        q, v = d.qpos[qi], d.qvel[di]
-        _, y, _ = ctrl.evaluate(q, v, z1)
-        if y_prev is not None:
-            z1 = z1 + 0.5 * T * (y_prev + y)
-        d.qfrc_applied[act] = ctrl.evaluate(q, v, z1)[0]
-        y_prev = y
+        tau, xi, memory = ctrl.sampled_update(d.qpos[qi], d.qvel[di], xi, T, memory)
+        d.qfrc_applied[act] = tau
+        mujoco.mj_step(m, d)
+
+
+class PD:
+    """A static PD law on the actuated coordinates: a controller that costs almost nothing,
+    to measure what the loop itself adds per tick."""
+
+    def __init__(self, robot: pp.Robot) -> None:
+        self.robot, self.q_star, self.state_size = robot, np.zeros(robot.n), 0
+        self._zero = np.zeros(0)
+
+    def initial_state(self, q0, v0):
+        return self._zero
+
+    def control(self, q, v, xi):
+        s = self.robot.s
+        return -2.0 * q[s:] - 1.0 * v[s:], self._zero
+
+
+def pd_loop(plant: MujocoPlant, pd: PD, q0: np.ndarray, ticks: int) -> None:
+    """The bare MuJoCo loop under the PD law."""
+    m, d = plant.model, plant.data
+    qi, di, act = plant.qpos_index, plant.dof_index, plant._act
+    plant.reset(q0)
+    for _ in range(ticks):
+        d.qfrc_applied[act] = pd.control(d.qpos[qi], d.qvel[di], pd._zero)[0]
         mujoco.mj_step(m, d)
 
 
@@ -116,29 +120,43 @@ def bench(name: str, t_final: float, repeats: int, pin_repeats: int) -> dict[str
     ticks = round(t_final / T)
     step, _ = _best(lambda: mj_step_loop(plant, ticks), repeats)
     law, _ = _best(lambda: mujoco_law_loop(plant, ctrl, q0, ticks), repeats)
-    call, traj = _best(lambda: simulate_mujoco(Protocol(ctrl), q0, t_final=t_final,
-                                               control_period=T, plant=plant, n_out=1001),
-                       repeats)
+    call, traj = _best(lambda: simulate_mujoco(ctrl, q0, t_final=t_final, control_period=T,
+                                               n_out=1001), repeats)
+    t0 = time.perf_counter()
+    _ = traj.H_d  # type: ignore[union-attr]  # the deferred diagnostics, on first access
+    diag = time.perf_counter() - t0
     loop = traj.wall_time  # type: ignore[union-attr]
+    pd = PD(robot)
+    pd_bare, _ = _best(lambda: pd_loop(plant, pd, q0, ticks), repeats)
+    _, pd_traj = _best(lambda: simulate_mujoco(pd, q0, t_final=t_final, control_period=T,
+                                               n_out=1001), repeats)
+    pd_run = pd_traj.wall_time  # type: ignore[union-attr]
     pin_wall, ref = _best(lambda: pp.simulate(ctrl, q0, t_final=t_final, control_period=T,
                                               n_out=2), pin_repeats)
     assert traj.success and ref.success  # type: ignore[union-attr]
     q, v = q0, np.full(robot.n, 0.1)
     z1 = ctrl.initial_integrator(q0)
     one = min(timeit.repeat(lambda: ctrl.evaluate(q, v, z1), number=2000, repeat=5)) / 2000
+    upd = min(timeit.repeat(lambda: ctrl.sampled_update(q, v, z1, T, z1), number=2000,
+                            repeat=5)) / 2000
     us = 1e6 / ticks
     print(f"\n{name} (n = {robot.n}), {t_final:g} s at 1 kHz, {ticks} ticks, RK4 h = T")
     print(f"  one ctrl.evaluate (tau and y_d)    {one * 1e6:8.2f} us")
+    print(f"  one ctrl.sampled_update            {upd * 1e6:8.2f} us")
     print(f"  mj_step alone                      {step * us:8.2f} us/tick")
     print(f"  MuJoCo loop under the torque law   {law * us:8.2f} us/tick")
     print(f"  simulate_mujoco, loop              {loop * us:8.2f} us/tick")
     print(f"  simulate_mujoco, whole call        {call * us:8.2f} us/tick (n_out = 1001)")
+    print(f"  its diagnostics on first access    {diag * us:8.2f} us/tick (H_d, U... x 1001)")
     print(f"  Pinocchio engine, control_period   {pin_wall * us:8.2f} us/tick")
+    print(f"  bare MuJoCo loop under a PD law    {pd_bare * us:8.2f} us/tick")
+    print(f"  simulate_mujoco loop, PD law       {pd_run * us:8.2f} us/tick")
     ratios = {
         "simulate_mujoco loop / mj_step": loop / step,
         "simulate_mujoco call / mj_step": call / step,
         "MuJoCo law loop / mj_step": law / step,
         "simulate_mujoco loop / MuJoCo law loop": loop / law,
+        "simulate_mujoco loop / bare loop, PD law": pd_run / pd_bare,
         "Pinocchio sampled-data / MuJoCo law loop (aim <= 2)": pin_wall / law,
     }
     for k, r in ratios.items():

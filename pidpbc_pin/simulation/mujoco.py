@@ -54,6 +54,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import ConfigurationError, SimulationError, URDFError
+from .closed_loop import ClosedLoop, NonFinite, Stop
+from .sampled import _Ticker, _ticks
 
 __all__ = ["MeshWarning", "MujocoPlant", "run_mujoco", "simulate_mujoco"]
 
@@ -449,8 +451,6 @@ class _MujocoRun:
     """
 
     def __init__(self, loop: Any, plant: MujocoPlant, report: Any) -> None:
-        from .sampled import _Ticker
-
         self.loop, self.plant, self.report = loop, plant, report
         self.ticker = _Ticker(loop)
         self.h = plant.timestep
@@ -500,8 +500,6 @@ class _MujocoRun:
             self.report(t)
 
     def check(self, t: float, x: np.ndarray) -> None:
-        from .closed_loop import Stop
-
         loop, n = self.loop, self.loop.n
         xs = x[:2 * n]
         bound = loop.opts.max_state_norm
@@ -520,8 +518,6 @@ class _MujocoRun:
         self.qdd.append(plant.data.qacc[plant.dof_index].copy())
 
     def tick(self, t: float, x: np.ndarray) -> None:
-        from .closed_loop import NonFinite, Stop
-
         try:
             self.ticker.tick(t, x)
         except NonFinite as exc:
@@ -530,8 +526,6 @@ class _MujocoRun:
 
     def run(self) -> Any:
         """Run every segment; returns the engine's ``Stop`` or None."""
-        from .sampled import _ticks
-
         loop = self.loop
         o = loop.opts
         grid = o.grid
@@ -580,7 +574,6 @@ def run_mujoco(o: Any) -> Any:
             ``record_dissipation``, or instants off the physics-step grid.
     """
     from .assemble import assemble
-    from .closed_loop import ClosedLoop
     from .engine import _check_initial_law, _message, _progress
 
     if o.period <= 0.0:
