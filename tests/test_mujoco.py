@@ -381,6 +381,10 @@ def test_simulate_mujoco_holds_the_torque_law_of_each_tick(cart):
     # t_final is not a tick: the last tick's torque and integrator are held to it
     np.testing.assert_array_equal(tr.tau[-1], tr.tau[-2])
     np.testing.assert_array_equal(tr.z1[-1], tr.z1[-2])
+    mj = MujocoPlant(cart, timestep=T / 4)  # qdd is MuJoCo's own acceleration
+    for k in (0, 17, 50):
+        np.testing.assert_allclose(tr.qdd[k], mj.forward_dynamics(tr.q[k], tr.v[k], tr.tau[k]),
+                                   rtol=1e-13, atol=1e-13)
     np.testing.assert_allclose(tr.y_d[3], c.y_d(tr.q[3], tr.v[3]), rtol=1e-14)
     assert tr.H_d[5] == pytest.approx(c.lyapunov(tr.q[5], tr.v[5]), rel=1e-14)
     assert tr.nfev == 4 * 4 * 50  # RK4: 4 evaluations per physics step

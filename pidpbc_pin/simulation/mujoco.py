@@ -589,6 +589,10 @@ def run_mujoco(o: Any) -> Any:
                         friction=False)
     plant.reset(o.q0, o.v0)
     loop = ClosedLoop(o)
+    # MuJoCo integrates no auxiliary quadrature (PID-PBC's V_N along the motion): the
+    # diagnostics fall back to the controller's own V_N(q_u) per sample
+    loop.n_aux, loop.i_w = 0, loop.i_aux
+    loop.dim = loop.i_w
     run = _MujocoRun(loop, plant, _progress(o))
     wall0 = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore"):
@@ -599,7 +603,18 @@ def run_mujoco(o: Any) -> Any:
         if not loop.records.t or stop.t > loop.records.t[-1]:
             run.record(stop.t, stop.x)
     traj = assemble(loop, status, message, wall)
-    traj.qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
+    qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
+    pending = traj.__dict__.get("_deferred")
+    if pending is None:
+        traj.qdd = qdd
+    else:  # the signals stay deferred; qdd is MuJoCo's, not the Pinocchio plant's
+
+        def evaluate() -> dict[str, Any]:
+            values = pending()
+            values["qdd"] = qdd
+            return values
+
+        traj.__dict__["_deferred"] = evaluate
     traj.engine = "mujoco"
     stages = 4 if plant.model.opt.integrator == plant._mj.mjtIntegrator.mjINT_RK4 else 1
     traj.nfev = stages * run.i
