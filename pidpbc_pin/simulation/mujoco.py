@@ -560,20 +560,18 @@ def run_mujoco(o: Any) -> Any:
     The controller runs as in the Pinocchio engine's sampled-data mode (same ticks, same
     state update, measurement noise, set-point switches, saturation and records); between
     instants MuJoCo integrates the plant's URDF with RK4 at the physics step
-    :math:`h = T / \\lceil T / \text{max\\_step} \rceil` (h = T by default). Every
+    :math:`h = T / \\lceil T / \\mathrm{max\\_step} \\rceil` (h = T by default). Every
     output time, set-point time and ``t_final`` must be a multiple of h. A time-varying
     disturbance is held over each physics step at its value at the step's midpoint (an
-    O(h^2) error: MuJoCo's applied force is constant within a step); the URDF's damping
-    follows ``damping``,
-    its dry friction is left out (the Pinocchio engine has none). ``qdd`` is MuJoCo's
-    acceleration; ``method``, ``rtol``, ``atol``, ``max_steps`` do not apply. Stops are
-    detected at the output times and ticks.
+    O(h^2) error: MuJoCo's applied force is constant within a step). The URDF's damping
+    follows ``damping``; its dry friction is left out (the Pinocchio engine has none).
+    ``qdd`` is MuJoCo's acceleration; ``method``, ``rtol``, ``atol``, ``max_steps`` do not
+    apply. Stops are detected at the output times and ticks.
 
     Raises:
         ConfigurationError: no ``control_period`` (MuJoCo steps a sampled-data loop),
             ``record_dissipation``, or instants off the physics-step grid.
     """
-    from .assemble import assemble
     from .engine import _check_initial_law, _message, _progress
 
     if o.period <= 0.0:
@@ -602,6 +600,14 @@ def run_mujoco(o: Any) -> Any:
     if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
         if not loop.records.t or stop.t > loop.records.t[-1]:
             run.record(stop.t, stop.x)
+    return _result(loop, run, status, message, wall)
+
+
+def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float
+            ) -> Any:
+    """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
+    from .assemble import assemble
+
     traj = assemble(loop, status, message, wall)
     qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
     pending = traj.__dict__.get("_deferred")
@@ -616,7 +622,8 @@ def run_mujoco(o: Any) -> Any:
 
         traj.__dict__["_deferred"] = evaluate
     traj.engine = "mujoco"
-    stages = 4 if plant.model.opt.integrator == plant._mj.mjtIntegrator.mjINT_RK4 else 1
+    model = run.plant.model
+    stages = 4 if model.opt.integrator == run.plant._mj.mjtIntegrator.mjINT_RK4 else 1
     traj.nfev = stages * run.i
     return traj
 
@@ -637,10 +644,10 @@ def simulate_mujoco(
     ``simulate(ctrl, q0, v0, t_final, setpoints, control_period=T, engine="mujoco",
     max_step=T / substeps, **options)``: at every tick :math:`t_k = kT` the controller
     measures :math:`(q, \\dot q)(t_k)`, advances its state by the Pinocchio engine's rule
-    (``sampled_update``; PID-PBC: Tustin, :math:`z_{1,k} = z_{1,k-1} + \tfrac T2 (y_{d,k-1}
-    + y_{d,k})`) and computes :math:`\tau_k`, held over :math:`[t_k, t_{k+1})` (zero-order
+    (``sampled_update``; PID-PBC: Tustin, :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1}
+    + y_{d,k})`) and computes :math:`\\tau_k`, held over :math:`[t_k, t_{k+1})` (zero-order
     hold) while MuJoCo integrates eq. lagr with RK4, ``substeps`` physics steps of
-    :math:`h = T/\text{substeps}` per tick (see :func:`run_mujoco`).
+    :math:`h = T/\\mathrm{substeps}` per tick (see :func:`run_mujoco`).
 
     Args:
         ctrl: a controller of the engine's protocol (a :class:`~pidpbc_pin.PIDPBC`, ...).
