@@ -432,6 +432,24 @@ def test_agrees_with_the_pinocchio_engine(name, gains, q0):
     assert np.abs(ref.q[-1]).max() <= 0.2 * np.abs(q0).max(), ref.q[-1]
 
 
+@pytest.mark.parametrize("case", ["static form", "filtered derivative"])
+def test_other_forms_of_the_law_as_the_pinocchio_engine(case):
+    """The static form (z1 of eq. z11 from q, state_size 0) and the filtered derivative
+    (xi = (z1, z2), Tustin on the filter of eq. appdif) on MuJoCo against the Pinocchio
+    engine, 1 s at T = 1 ms."""
+    if case == "static form":
+        robot = pp.load_model("cart_pendulum_incline")
+        c, q0, kw = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2)), Q0_CART, {"form": "static"}
+    else:
+        robot = pp.load_model("overhead_crane")
+        c = pp.PIDPBC(robot, CRANE_GAINS, np.zeros(4), derivative="filtered",
+                      derivative_filter=(30.0, 30.0))
+        q0, kw = Q0_CRANE, {}
+    ref, diffs = _compare(c, q0, 1.0, substeps=(2,), n_out=11, **kw)
+    assert diffs[0] <= 1e-10, (case, diffs)
+    assert ref.xi.shape[1] == (0 if case == "static form" else 2 * robot.m)
+
+
 def test_setpoints_noise_saturation_and_disturbance_as_the_pinocchio_engine(cart):
     """The controller side is the Pinocchio engine's: a set-point change at 0.5 s (z1 jumps,
     two samples at the change), seeded measurement noise per tick, saturated torque and a
