@@ -43,6 +43,9 @@ TOL_BIAS = 1e-12
 TOL_QDD = 1e-8
 #: MuJoCo vs Pinocchio closed loop over 5 s at h = T = 1 ms (RK4 error of MuJoCo).
 TOL_LOOP = 1e-9
+#: MuJoCo's RK4 and the Pinocchio engine's fixed-step RK4 at the same h: the same scheme,
+#: apart only in round-off (and in MuJoCo's inertia floors, relative 1e-12).
+TOL_SAME_RK4 = 1e-10
 
 
 class PD:
@@ -399,9 +402,14 @@ def test_simulate_engine_mujoco_is_simulate_mujoco(cart):
     np.testing.assert_array_equal(a.tau, b.tau)
 
 
-def _compare(c, q0, t_final, T=1e-3, substeps=(1, 2), n_out=51, **kw):
-    """max |x_mujoco - x_pinocchio| over the samples, per number of physics substeps."""
-    ref = pp.simulate(c, q0, t_final=t_final, n_out=n_out, control_period=T, **kw)
+def _compare(c, q0, t_final, T=1e-3, substeps=(1,), n_out=51, ref_steps=1, **kw):
+    """max |x_mujoco - x_pinocchio| over the samples, per number of MuJoCo substeps.
+
+    The reference is the Pinocchio engine's sampled-data run, whose fixed-step RK4 takes
+    ``ref_steps`` steps a tick (max_step = T / ref_steps).
+    """
+    ref = pp.simulate(c, q0, t_final=t_final, n_out=n_out, control_period=T,
+                      max_step=T / ref_steps, **kw)
     assert ref.success, ref.message
     diffs = []
     for sub in substeps:
@@ -420,14 +428,22 @@ def _compare(c, q0, t_final, T=1e-3, substeps=(1, 2), n_out=51, **kw):
     [("cart_pendulum_incline", PAPER_GAINS, Q0_CART), ("overhead_crane", CRANE_GAINS, Q0_CRANE)],
 )
 def test_agrees_with_the_pinocchio_engine(name, gains, q0):
-    """5 s at T = 1 ms: the MuJoCo loop (RK4, h = T and h = T/2) against the Pinocchio
-    engine's sampled-data mode (DOP853, rtol 1e-9) under the same held torques. The
-    difference is MuJoCo's RK4 error: below TOL_LOOP and about 16x smaller at h = T/2."""
+    """5 s at T = 1 ms, the same held torques on both engines.
+
+    - Same discretisation: MuJoCo's RK4 at h = T and the Pinocchio engine's fixed-step RK4
+      at h = T agree far below their common RK4 error (they are the same scheme on the
+      same equations of motion);
+    - convergence: against the Pinocchio engine at h = T/8 (RK4 error 4096x smaller), the
+      MuJoCo run's difference is its RK4 error: below TOL_LOOP and about 16x smaller at
+      h = T/2.
+    """
     robot = pp.load_model(name)
     c = pp.PIDPBC(robot, gains, np.zeros(robot.n))
-    ref, diffs = _compare(c, q0, 5.0)
+    _, (same,) = _compare(c, q0, 5.0)
+    ref, diffs = _compare(c, q0, 5.0, substeps=(1, 2), ref_steps=8)
     assert diffs[0] <= TOL_LOOP, (name, diffs)
     assert diffs[1] <= diffs[0] / 8.0, (name, diffs)
+    assert same <= 0.1 * diffs[0], (name, same, diffs)
     # the loop did something: it regulated from q0 towards q* = 0
     assert np.abs(ref.q[-1]).max() <= 0.2 * np.abs(q0).max(), ref.q[-1]
 
@@ -445,8 +461,8 @@ def test_other_forms_of_the_law_as_the_pinocchio_engine(case):
         c = pp.PIDPBC(robot, CRANE_GAINS, np.zeros(4), derivative="filtered",
                       derivative_filter=(30.0, 30.0))
         q0, kw = Q0_CRANE, {}
-    ref, diffs = _compare(c, q0, 1.0, substeps=(2,), n_out=11, **kw)
-    assert diffs[0] <= 1e-10, (case, diffs)
+    ref, diffs = _compare(c, q0, 1.0, n_out=11, **kw)
+    assert diffs[0] <= TOL_SAME_RK4, (case, diffs)
     assert ref.xi.shape[1] == (0 if case == "static form" else 2 * robot.m)
 
 
@@ -457,8 +473,8 @@ def test_setpoints_noise_saturation_and_disturbance_as_the_pinocchio_engine(cart
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
     kw = {"setpoints": [(0.5, [-0.1])], "measurement_noise": (1e-4, 1e-3), "seed": 3,
           "torque_limits": [6.0], "disturbance": [0.2]}
-    ref, diffs = _compare(c, Q0_CART, 1.0, substeps=(2,), n_out=21, **kw)
-    assert diffs[0] <= 1e-9, diffs
+    ref, diffs = _compare(c, Q0_CART, 1.0, n_out=21, **kw)
+    assert diffs[0] <= TOL_SAME_RK4, diffs
     assert ref.setpoint_times == (0.5,) and np.count_nonzero(ref.t == 0.5) == 2
     assert ref.torque_saturation.count > 0  # the limit was active
 
@@ -467,7 +483,7 @@ def test_time_varying_disturbance_is_held_per_physics_step(cart):
     """d(t) held over each physics step h at its midpoint value: a second-order error, about
     4x smaller when h halves (MuJoCo's applied force is constant within a step)."""
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
-    _, diffs = _compare(c, Q0_CART, 0.5, T=2e-3, substeps=(1, 2), n_out=11,
+    _, diffs = _compare(c, Q0_CART, 0.5, T=2e-3, substeps=(1, 2), n_out=11, ref_steps=16,
                         disturbance=lambda t: np.array([0.5 * math.sin(20.0 * t)]))
     assert diffs[0] <= 5e-5, diffs  # measured 1.8e-5 at h = 2 ms
     assert 0.15 <= diffs[1] / diffs[0] <= 0.35, diffs
@@ -481,10 +497,8 @@ def test_urdf_damping_as_the_pinocchio_engine():
     q0 = np.array([0.3, 0.0])
     runs = {}
     for damping in (True, False):
-        _, diffs = _compare(pd, q0, 2.0, substeps=(1, 2), damping=damping)
-        # a light, fast pendulum: RK4's error is larger here (2e-7 at h = 1 ms), and 16x
-        # smaller at h / 2
-        assert diffs[0] <= 1e-6 and diffs[1] <= diffs[0] / 8.0, (damping, diffs)
+        _, diffs = _compare(pd, q0, 2.0, damping=damping)
+        assert diffs[0] <= TOL_SAME_RK4, (damping, diffs)
         runs[damping] = simulate_mujoco(pd, q0, t_final=2.0, n_out=51, damping=damping)
     assert np.abs(runs[True].q - runs[False].q).max() > 1e-3  # damping matters here
 
