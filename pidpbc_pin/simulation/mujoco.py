@@ -500,6 +500,8 @@ class _MujocoRun:
             self.report(t)
 
     def check(self, t: float, x: np.ndarray) -> None:
+        """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
+        the engine's ticker, at the ticks where the law is evaluated)."""
         loop, n = self.loop, self.loop.n
         xs = x[:2 * n]
         bound = loop.opts.max_state_norm
@@ -508,8 +510,6 @@ class _MujocoRun:
                 raise _Stopped(Stop("nan", t, x.copy(), "the MuJoCo state"))
             if float(np.max(np.abs(xs))) >= bound:
                 raise _Stopped(Stop("diverged", t, x.copy(), ""))
-        if loop.watch and not loop.stop_event(t, x) > 0.0:
-            raise _Stopped(Stop(loop.stop_status, t, x.copy(), ""))
 
     def record(self, t: float, x: np.ndarray) -> None:
         plant = self.plant
@@ -566,7 +566,8 @@ def run_mujoco(o: Any) -> Any:
     O(h^2) error: MuJoCo's applied force is constant within a step). The URDF's damping
     follows ``damping``; its dry friction is left out (the Pinocchio engine has none).
     ``qdd`` is MuJoCo's acceleration; ``method``, ``rtol``, ``atol``, ``max_steps`` do not
-    apply. Stops are detected at the output times and ticks.
+    apply. Divergence and NaN are detected at the output times and ticks, the controller's
+    stop margin at the ticks (as the Pinocchio engine's sampled-data mode does).
 
     Raises:
         ConfigurationError: no ``control_period`` (MuJoCo steps a sampled-data loop),
