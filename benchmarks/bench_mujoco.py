@@ -2,7 +2,8 @@
 
 For the inclined cart-pendulum of Sec. 6.2 (paper's gains, q(0) = (20 deg, -0.6 m)) and the
 overhead crane, at a 1 kHz control rate (T = 1 ms, one RK4 physics step per tick), over
-``--t-final`` seconds, each wall time the minimum over ``--repeats`` runs:
+``--t-final`` seconds, each wall time the minimum over ``--repeats`` runs (the variants
+alternate within each repeat):
 
 1. **simulate_mujoco / mj_step**: one tick of :func:`simulate_mujoco` (the loop's wall time,
    ``Trajectory.wall_time``, and the whole call, over the number of ticks; the recorded
@@ -10,9 +11,10 @@ overhead crane, at a 1 kHz control rate (T = 1 ms, one RK4 physics step per tick
    ``mujoco.mj_step`` alone (a Python loop of ``mj_step`` with a constant applied force,
    the floor any MuJoCo loop driven from Python pays);
 2. **Pinocchio engine / MuJoCo loop**: ``pp.simulate(ctrl, q0, control_period=1e-3)``
-   (the Pinocchio engine's sampled-data mode, scipy DOP853 between ticks) against a bare
-   MuJoCo 1 kHz loop under the same torque law and update (per tick:
-   ``ctrl.sampled_update``, ``mj_step``). The issue's aim is <= 2.
+   (the Pinocchio engine's sampled-data mode, n_out = 2) against a bare MuJoCo 1 kHz loop
+   under the same torque law and update (per tick: ``ctrl.sampled_update``, ``mj_step``).
+   The issue's aim is <= 2. Also the two engines' loops against each other (n_out = 1001,
+   ``Trajectory.wall_time``);
 3. **MuJoCo loop / mj_step**: what the torque law adds to a MuJoCo tick;
 4. **the loop's own cost**: simulate_mujoco against a bare loop under a PD law that costs
    almost nothing (what the engine's bookkeeping adds per tick: measurement, held state,
@@ -20,7 +22,7 @@ overhead crane, at a 1 kHz control rate (T = 1 ms, one RK4 physics step per tick
 
 Usage::
 
-    python benchmarks/bench_mujoco.py [--t-final 10] [--repeats 3] [--pin-repeats 1]
+    python benchmarks/bench_mujoco.py [--t-final 10] [--repeats 3] [--robot NAME]
 """
 
 from __future__ import annotations
@@ -49,17 +51,6 @@ CASES = {
     "overhead_crane": (pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
                        [0.3, -0.2, -0.5, 0.4]),
 }
-
-
-def _best(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
-    best, out = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        res = fn()
-        wall = time.perf_counter() - t0
-        if wall < best:
-            best, out = wall, res
-    return best, out
 
 
 def mj_step_loop(plant: MujocoPlant, ticks: int) -> None:
@@ -111,29 +102,48 @@ def pd_loop(plant: MujocoPlant, pd: PD, q0: np.ndarray, ticks: int) -> None:
         mujoco.mj_step(m, d)
 
 
-def bench(name: str, t_final: float, repeats: int, pin_repeats: int) -> dict[str, float]:
+def _interleaved(runs: dict[str, Callable[[], object]], repeats: int
+                 ) -> dict[str, tuple[float, object]]:
+    """Best wall time [s] and result of each run; the runs alternate within every repeat, so
+    a change of the machine's load touches them all alike."""
+    best: dict[str, tuple[float, object]] = {k: (math.inf, None) for k in runs}
+    for _ in range(repeats):
+        for k, fn in runs.items():
+            t0 = time.perf_counter()
+            res = fn()
+            wall = time.perf_counter() - t0
+            if wall < best[k][0]:
+                best[k] = (wall, res)
+    return best
+
+
+def bench(name: str, t_final: float, repeats: int) -> dict[str, float]:
     gains, q0 = CASES[name]
     q0 = np.asarray(q0, dtype=float)
     robot = pp.load_model(name)
     ctrl = pp.PIDPBC(robot, gains, np.zeros(robot.n))
+    pd = PD(robot)
     plant = MujocoPlant(robot, timestep=T)
     ticks = round(t_final / T)
-    step, _ = _best(lambda: mj_step_loop(plant, ticks), repeats)
-    law, _ = _best(lambda: mujoco_law_loop(plant, ctrl, q0, ticks), repeats)
-    call, traj = _best(lambda: simulate_mujoco(ctrl, q0, t_final=t_final, control_period=T,
-                                               n_out=1001), repeats)
+    kw = {"t_final": t_final, "control_period": T}
+    best = _interleaved({
+        "step": lambda: mj_step_loop(plant, ticks),
+        "law": lambda: mujoco_law_loop(plant, ctrl, q0, ticks),
+        "mujoco": lambda: simulate_mujoco(ctrl, q0, n_out=1001, **kw),
+        "pinocchio": lambda: pp.simulate(ctrl, q0, n_out=2, **kw),
+        "pinocchio_1001": lambda: pp.simulate(ctrl, q0, n_out=1001, **kw),
+        "pd_bare": lambda: pd_loop(plant, pd, q0, ticks),
+        "pd_mujoco": lambda: simulate_mujoco(pd, q0, n_out=1001, **kw),
+    }, repeats)
+    wall = {k: v[0] for k, v in best.items()}
+    traj, ref = best["mujoco"][1], best["pinocchio"][1]
+    assert traj.success and ref.success  # type: ignore[union-attr]
+    loop = traj.wall_time  # type: ignore[union-attr]
     t0 = time.perf_counter()
     _ = traj.H_d  # type: ignore[union-attr]  # the deferred diagnostics, on first access
     diag = time.perf_counter() - t0
-    loop = traj.wall_time  # type: ignore[union-attr]
-    pd = PD(robot)
-    pd_bare, _ = _best(lambda: pd_loop(plant, pd, q0, ticks), repeats)
-    _, pd_traj = _best(lambda: simulate_mujoco(pd, q0, t_final=t_final, control_period=T,
-                                               n_out=1001), repeats)
-    pd_run = pd_traj.wall_time  # type: ignore[union-attr]
-    pin_wall, ref = _best(lambda: pp.simulate(ctrl, q0, t_final=t_final, control_period=T,
-                                              n_out=2), pin_repeats)
-    assert traj.success and ref.success  # type: ignore[union-attr]
+    pin_loop = best["pinocchio_1001"][1].wall_time  # type: ignore[union-attr]
+    pd_loop_wall = best["pd_mujoco"][1].wall_time  # type: ignore[union-attr]
     q, v = q0, np.full(robot.n, 0.1)
     z1 = ctrl.initial_integrator(q0)
     one = min(timeit.repeat(lambda: ctrl.evaluate(q, v, z1), number=2000, repeat=5)) / 2000
@@ -141,23 +151,29 @@ def bench(name: str, t_final: float, repeats: int, pin_repeats: int) -> dict[str
                             repeat=5)) / 2000
     us = 1e6 / ticks
     print(f"\n{name} (n = {robot.n}), {t_final:g} s at 1 kHz, {ticks} ticks, RK4 h = T")
-    print(f"  one ctrl.evaluate (tau and y_d)    {one * 1e6:8.2f} us")
-    print(f"  one ctrl.sampled_update            {upd * 1e6:8.2f} us")
-    print(f"  mj_step alone                      {step * us:8.2f} us/tick")
-    print(f"  MuJoCo loop under the torque law   {law * us:8.2f} us/tick")
-    print(f"  simulate_mujoco, loop              {loop * us:8.2f} us/tick")
-    print(f"  simulate_mujoco, whole call        {call * us:8.2f} us/tick (n_out = 1001)")
-    print(f"  its diagnostics on first access    {diag * us:8.2f} us/tick (H_d, U... x 1001)")
-    print(f"  Pinocchio engine, control_period   {pin_wall * us:8.2f} us/tick")
-    print(f"  bare MuJoCo loop under a PD law    {pd_bare * us:8.2f} us/tick")
-    print(f"  simulate_mujoco loop, PD law       {pd_run * us:8.2f} us/tick")
+    rows = [
+        ("one ctrl.evaluate (tau and y_d)", one * 1e6, "us"),
+        ("one ctrl.sampled_update", upd * 1e6, "us"),
+        ("mj_step alone", wall["step"] * us, "us/tick"),
+        ("MuJoCo loop under the torque law", wall["law"] * us, "us/tick"),
+        ("simulate_mujoco, loop", loop * us, "us/tick"),
+        ("simulate_mujoco, whole call", wall["mujoco"] * us, "us/tick (n_out = 1001)"),
+        ("its diagnostics on first access", diag * us, "us/tick (H_d, U... x 1001)"),
+        ("Pinocchio engine, whole call", wall["pinocchio"] * us, "us/tick (n_out = 2)"),
+        ("Pinocchio engine, loop", pin_loop * us, "us/tick (n_out = 1001)"),
+        ("bare MuJoCo loop under a PD law", wall["pd_bare"] * us, "us/tick"),
+        ("simulate_mujoco loop, PD law", pd_loop_wall * us, "us/tick"),
+    ]
+    for label, value, unit in rows:
+        print(f"  {label:34s} {value:8.2f} {unit}")
     ratios = {
-        "simulate_mujoco loop / mj_step": loop / step,
-        "simulate_mujoco call / mj_step": call / step,
-        "MuJoCo law loop / mj_step": law / step,
-        "simulate_mujoco loop / MuJoCo law loop": loop / law,
-        "simulate_mujoco loop / bare loop, PD law": pd_run / pd_bare,
-        "Pinocchio sampled-data / MuJoCo law loop (aim <= 2)": pin_wall / law,
+        "simulate_mujoco loop / mj_step": loop / wall["step"],
+        "simulate_mujoco call / mj_step": wall["mujoco"] / wall["step"],
+        "MuJoCo law loop / mj_step": wall["law"] / wall["step"],
+        "simulate_mujoco loop / MuJoCo law loop": loop / wall["law"],
+        "simulate_mujoco loop / bare loop, PD law": pd_loop_wall / wall["pd_bare"],
+        "Pinocchio engine loop / simulate_mujoco loop": pin_loop / loop,
+        "Pinocchio sampled-data / MuJoCo law loop (aim <= 2)": wall["pinocchio"] / wall["law"],
     }
     for k, r in ratios.items():
         print(f"  ratio {k:52s} {r:7.2f}")
@@ -168,8 +184,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--t-final", type=float, default=10.0, help="simulated time [s]")
     ap.add_argument("--repeats", type=int, default=3, help="repeats of the MuJoCo runs")
-    ap.add_argument("--pin-repeats", type=int, default=1,
-                    help="repeats of the Pinocchio engine run (the slow one)")
     ap.add_argument("--robot", choices=sorted(CASES), action="append",
                     help="robot(s) to run (default: all)")
     args = ap.parse_args(argv)
@@ -178,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     print(f"mujoco {mujoco.__version__}, pidpbc_pin {pp.__version__}")
     for name in args.robot or list(CASES):
-        bench(name, args.t_final, args.repeats, args.pin_repeats)
+        bench(name, args.t_final, args.repeats)
     return 0
 
 
