@@ -793,6 +793,13 @@ class PIDPBC:
     stop_name = "det K(q_u)"
     stop_reason = "the control law (eq. bark) becomes singular (A5 fails along the motion)"
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the simulation caches (a closure, the last det K) are rebuilt after unpickling
+        state = dict(self.__dict__)
+        for key in ("_law", "_last_det"):
+            state.pop(key, None)
+        return state
+
     def _in_form(self, form: str) -> PIDPBC:
         self.form = form
         return self
@@ -803,7 +810,10 @@ class PIDPBC:
             raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
         import copy
 
-        return copy.copy(self)._in_form(form)
+        new = copy.copy(self)
+        new.__dict__.pop("_law", None)  # bound to the form
+        new.__dict__.pop("_last_det", None)
+        return new._in_form(form)
 
     @property
     def stop_status(self) -> str | None:
@@ -853,21 +863,62 @@ class PIDPBC:
         """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
         pidcon1), dz2/dt = b (y_d - z2) (eq. appdif)."""
         if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
-            # the hot path of a simulation: the kernel, once
             robot = self.robot
-            q = robot._check_vector(q)
-            tau, detK, yd = self._torque_exact(
-                q, robot._check_vector(v, "v"), robot._check_vector(xi, "xi", self._m)
+            return self.control_unchecked(
+                robot._check_vector(q), robot._check_vector(v, "v"),
+                robot._check_vector(xi, "xi", self._m),
             )
-            self._check_det(q, detK)
-            self._last_det = (q.copy(), float(detK))
-            return tau, yd
         z1, z2 = self._parts(q, xi)
         tau, yd, _ = self.evaluate(q, v, z1, z2)
         if z2 is None:
             return tau, (yd if self.form == "integrator" else np.zeros(0))
         dz2 = self.filter_b * (yd - z2)
         return tau, (np.concatenate([yd, dz2]) if self.form == "integrator" else dz2)
+
+    def control_unchecked(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`control` for arguments the engine guarantees (finite float64 vectors of the
+        right sizes): the hot path of a simulation, the torque kernel once."""
+        law = self.__dict__.get("_law")
+        if law is None:
+            law = self.__dict__["_law"] = self._make_law()
+        return law(q, v, xi)
+
+    def _make_law(self) -> Any:
+        """The closure behind :meth:`control_unchecked`, with every lookup done once."""
+        if not (self.form == "integrator" and self.derivative == "exact"
+                and self._plain_evaluate):
+            return self.control
+        robot = self.robot
+        kernel = _kernels.torque_exact_compiled
+        if kernel is None or not robot._plain_config or robot._has_springs:
+
+            def law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> Any:
+                tau, detK, yd = self._torque_exact(q, v, xi)
+                self._check_det(q, detK)
+                self._last_det = (q.copy(), detK)
+                return tau, yd
+
+            return law
+        model, data, idx, zero = robot.model, robot.data, robot._idx, self._zero_n
+        inv = None if robot._identity_order else robot._inv_idx
+        params, gains, floor = self._kparams, self._kgains, self._det_floor
+        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
+        gravity = pin.computeGeneralizedGravity
+
+        def law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> Any:
+            qp, vp = (q, v) if inv is None else (q[inv], v[inv])
+            Mu = crba(model, data, qp)
+            C = coriolis(model, data, qp, vp)
+            tau, detK, yd = kernel(Mu, C, gravity(model, data, qp), zero, idx, v, xi, params,
+                                   gains)
+            if not (abs(detK) > floor):  # also catches NaN
+                self._raise_singular(q, detK)
+            self._last_det = (q.copy(), detK)
+            return tau, yd
+
+        return law
 
     @property
     def _plain_evaluate(self) -> bool:

@@ -371,6 +371,14 @@ def test_measurement_noise_is_seen_by_the_controller_only():
     assert np.abs(other.q - tr.q).max() > 0
 
 
+def test_controller_still_pickles_after_a_run(ctrl):
+    pp.simulate(ctrl, Q0, t_final=0.5, n_out=3)
+    back = pickle.loads(pickle.dumps(ctrl))
+    a = pp.simulate(ctrl, Q0, t_final=0.5, n_out=3)
+    b = pp.simulate(back, Q0, t_final=0.5, n_out=3)
+    np.testing.assert_array_equal(a.q, b.q)
+
+
 def test_trajectory_pickles_with_its_diagnostics(ctrl):
     tr = pp.simulate(ctrl, Q0, t_final=1.0, n_out=11)
     assert tr.diagnostics_pending

@@ -129,6 +129,8 @@ class ClosedLoop:
         self.held_xi = opts.xi0.copy()
         self.held_tau = np.zeros(self.m)
         self.memory: Any = None  # the sampled-data controller's memory between ticks
+        self._law_of: Any = None  # the controller whose control call is cached in _law
+        self._law: Any = None
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
         self._init_stop(ctrl)
 
@@ -188,7 +190,10 @@ class ClosedLoop:
                 xi: np.ndarray) -> tuple[np.ndarray | None, Any]:
         """(tau, xi_dot); tau ``None``, flagged in the monitor, where the law is undefined."""
         try:
-            tau, xidot = c.control(q, v, xi)
+            if c is not self._law_of:
+                self._law_of = c
+                self._law = getattr(c, "control_unchecked", None) or c.control
+            tau, xidot = self._law(q, v, xi)
         except GainError as exc:
             self.monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
             return None, None
@@ -201,6 +206,32 @@ class ClosedLoop:
             self.monitor.flag(t, x, f"the controller's torque ({fmt(tau)})")
             return None, None
         return tau, xidot
+
+    def continuous_rhs(self) -> Any:
+        """dx/dt of the continuous closed loop as a closure: :meth:`rhs` with the lookups
+        done once (the hot loop of a run)."""
+        n, n2, i_aux, dim = self.n, 2 * self.n, self.i_aux, self.dim
+        if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
+            return self.rhs
+        monitor, accel, control, loop = self.monitor, self.plant.acceleration, self.control, self
+        has_state = self.k > 0
+
+        def rhs(t: float, x: np.ndarray) -> np.ndarray:
+            monitor.nfev += 1
+            if not finite(x):
+                monitor.flag_trial_state(t, x, dim)
+                return np.full(dim, np.nan)
+            q, v = x[:n], x[n:n2]
+            tau, xidot = control(loop.ctrl, t, x, q, v, x[n2:i_aux])
+            if tau is None:
+                return np.full(dim, np.nan)
+            acc = accel(t, q, v, tau)
+            out = np.concatenate((v, acc, xidot)) if has_state else np.concatenate((v, acc))
+            if not finite(acc):
+                monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
+            return out
+
+        return rhs
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""

@@ -143,6 +143,7 @@ def run_continuous(loop: ClosedLoop, report: Callable[[float], None] | None
     x = loop.initial_state()
     opts = solver_options(loop)
     events = loop.events()
+    rhs = loop.continuous_rhs()
     grid = o.grid
     step: float | None = None
     stop: Stop | None = None
@@ -152,7 +153,7 @@ def run_continuous(loop: ClosedLoop, report: Callable[[float], None] | None
             loop.switch(seg, x)  # the left limit at ta ended the previous segment
         inner = grid[(grid > ta) & (grid < tb)]
         loop.record(ta, x)
-        stop, _, x, step = integrate(loop.rhs, ta, x, tb, inner, events, opts, step, report,
+        stop, _, x, step = integrate(rhs, ta, x, tb, inner, events, opts, step, report,
                                      loop.record, loop.monitor)
         if stop is not None:
             break

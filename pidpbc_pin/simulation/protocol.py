@@ -18,8 +18,10 @@ Required members: :attr:`robot`, :attr:`q_star`, :attr:`state_size`, :meth:`init
 :meth:`control`. Optional members (looked up with ``getattr``): a stop condition
 (:class:`SupportsStop`), set-point changes (:class:`SupportsSetpoints`), its own
 discretisation for sampled data (:class:`SupportsSampledData`), recorded signals and a
-dissipation rate (:class:`SupportsDiagnostics`), and alternative forms of the same law
-(:class:`SupportsForms`). :func:`check_controller` says which required member is missing.
+dissipation rate (:class:`SupportsDiagnostics`), alternative forms of the same law
+(:class:`SupportsForms`) and a control call without argument checks for the hot loop
+(:class:`SupportsUncheckedControl`). :func:`check_controller` says which required member
+is missing.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ __all__ = [
     "SupportsSampledData",
     "SupportsSetpoints",
     "SupportsStop",
+    "SupportsUncheckedControl",
     "check_controller",
 ]
 
@@ -107,6 +110,20 @@ class SupportsSetpoints(Protocol):
     def state_jump(self, new: Controller, xi: np.ndarray) -> np.ndarray:
         """The controller state right after switching from ``self`` to ``new``."""
         ...
+
+
+@runtime_checkable
+class SupportsUncheckedControl(Protocol):
+    """Optional: ``control`` without argument checks, for the engine's hot loop.
+
+    The engine calls ``control_unchecked(q, v, xi)`` instead of ``control`` when it exists,
+    with finite, contiguous float64 vectors of sizes (n,), (n,), (state_size,). It must
+    return what ``control`` returns.
+    """
+
+    def control_unchecked(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 @runtime_checkable
