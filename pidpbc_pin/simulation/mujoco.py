@@ -1,0 +1,679 @@
+"""MuJoCo as a second physics engine: the robot's own URDF simulated by MuJoCo.
+
+:class:`MujocoPlant` loads the URDF a :class:`~pidpbc_pin.Robot` was built from into
+MuJoCo (``mujoco.MjModel.from_xml_string`` with a ``<mujoco><compiler/></mujoco>`` block)
+and exposes its state in the paper's coordinate order q = (q_u, q_a).
+:func:`run_mujoco` is the engine behind ``simulate(ctrl, q0, control_period=T,
+engine="mujoco")`` (and :func:`simulate_mujoco`, the same call with MuJoCo's defaults): it
+closes the loop with any controller of the engine's protocol
+(:class:`~pidpbc_pin.simulation.protocol.Controller`) as a digital controller would, with
+the Pinocchio engine's own sampled-data controller side: the torque is computed at the
+ticks :math:`t_k = kT`, held over the tick (zero-order hold), while MuJoCo integrates the
+motion with its fixed-step RK4 integrator, ``substeps`` physics steps per tick.
+
+What the MuJoCo model keeps and drops, so that it is the same mechanism as Pinocchio's
+(eq. lagr: :math:`M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\tau`):
+
+- **inertias** are the URDF's, read with ``inertiafromgeom="false"`` (geometry never adds
+  mass). MuJoCo refuses a moving body whose mass or a principal moment is below
+  ``mjMINVAL`` (point masses, massless joint frames such as a crane's universal joint):
+  such a link gets ``min_mass`` [kg] and its inertia tensor :math:`I + (\\delta -
+  \\lambda_{min}(I))\\,\\mathbb 1` with :math:`\\delta` = ``min_inertia`` [kg m^2]; the
+  change of M(q) is of that size (listed in :attr:`MujocoPlant.adjusted_links`);
+- **gravity** is the Robot's; **joint springs** of the Robot become MuJoCo joint stiffness
+  and spring reference;
+- **contacts and joint limits** are disabled (``mjDSBL_CONTACT``, ``mjDSBL_LIMIT``): the
+  Pinocchio model has neither (pass ``joint_limits=True`` to enforce the URDF's limits);
+  MuJoCo's **auto-reset** on a bad acceleration is disabled so that a diverging run shows
+  as NaN instead of silently restarting; no actuators, armature or damping are added, the
+  torque enters as a generalised force (``qfrc_applied``). A URDF's ``<dynamics damping
+  friction>`` is kept as MuJoCo reads it, since the URDF asks for it (``damping=False``,
+  ``friction=False`` drop them; the Pinocchio engine applies the damping, not the
+  friction, and ``simulate(..., engine="mujoco")`` does the same);
+- **continuous joints** are MuJoCo hinges (an angle, as the library's minimal coordinates);
+- **meshes**: ``package://`` and relative file names are resolved against the Robot's
+  package directories and the URDF's folder; a visual or collision element whose mesh is
+  missing or in a format MuJoCo does not read is dropped with a warning (geometry never
+  touches the dynamics here).
+
+MuJoCo is an optional dependency: ``pip install pidpbc_pin[mujoco]``. Importing
+:mod:`pidpbc_pin` never imports it; this module imports it on first use.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import time
+import warnings
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigurationError, SimulationError, URDFError
+from .closed_loop import ClosedLoop, NonFinite, Stop
+from .sampled import _Ticker, _ticks
+
+__all__ = ["MeshWarning", "MujocoPlant", "run_mujoco", "simulate_mujoco"]
+
+#: Mesh formats MuJoCo decodes.
+_MESH_FORMATS = (".stl", ".obj", ".msh")
+_COMPILER = (
+    '<compiler angle="radian" discardvisual="false" fusestatic="false" '
+    'inertiafromgeom="false" strippath="false" balanceinertia="false"/>'
+)
+
+
+class MeshWarning(UserWarning):
+    """A visual or collision mesh of the URDF could not be given to MuJoCo and was dropped."""
+
+
+def _import_mujoco() -> Any:
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise SimulationError(
+            "the MuJoCo engine needs the mujoco package, which is not installed: "
+            "pip install pidpbc_pin[mujoco]"
+        ) from exc
+    return mujoco
+
+
+# ---------------------------------------------------------------------------- URDF -> MJCF
+@dataclass(frozen=True)
+class _Prepared:
+    xml: str
+    adjusted: tuple[tuple[str, float, float], ...]  # (link, added mass, added moment)
+    dropped: tuple[tuple[str, str], ...]  # (link, mesh file name)
+
+
+def _resolve_mesh(filename: str, dirs: tuple[str, ...]) -> str | None:
+    """Absolute path of a URDF mesh reference, or None when no such file exists."""
+    name = filename
+    if name.startswith("file://"):
+        name = name[len("file://"):]
+    candidates: list[str] = []
+    if name.startswith("package://"):
+        rest = name[len("package://"):]
+        tail = rest.split("/", 1)[1] if "/" in rest else rest
+        for d in dirs:
+            candidates += [os.path.join(d, rest), os.path.join(d, tail)]
+    elif os.path.isabs(name):
+        candidates.append(name)
+    else:
+        candidates += [os.path.join(d, name) for d in dirs]
+    for c in candidates:
+        if os.path.isfile(c):
+            return os.path.abspath(c)
+    return None
+
+
+def _inertia_tensor(el: ET.Element) -> np.ndarray:
+    g = {k: float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    return np.array([[g["ixx"], g["ixy"], g["ixz"]],
+                     [g["ixy"], g["iyy"], g["iyz"]],
+                     [g["ixz"], g["iyz"], g["izz"]]])
+
+
+def _floor_inertial(link: ET.Element, min_mass: float, min_inertia: float
+                    ) -> tuple[float, float] | None:
+    """Raise the mass to min_mass and the smallest principal moment to min_inertia.
+
+    The tensor gets :math:`(\\delta - \\lambda_{min})\\mathbb 1` added (same principal axes,
+    triangle inequality kept). Returns (added mass [kg], added moment [kg m^2]) or None.
+    """
+    inertial = link.find("inertial")
+    if inertial is None:
+        inertial = ET.SubElement(link, "inertial")
+    mass_el = inertial.find("mass")
+    if mass_el is None:
+        mass_el = ET.SubElement(inertial, "mass", value="0")
+    inertia_el = inertial.find("inertia")
+    if inertia_el is None:
+        inertia_el = ET.SubElement(inertial, "inertia")
+        for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+            inertia_el.set(k, "0")
+    mass = float(mass_el.get("value", "0"))
+    lam = float(np.linalg.eigvalsh(_inertia_tensor(inertia_el))[0])
+    dm = max(min_mass - mass, 0.0)
+    di = max(min_inertia - lam, 0.0)
+    if dm == 0.0 and di == 0.0:
+        return None
+    mass_el.set("value", repr(mass + dm))
+    for k in ("ixx", "iyy", "izz"):
+        inertia_el.set(k, repr(float(inertia_el.get(k, "0")) + di))
+    return dm, di
+
+
+def _drop_missing_meshes(root: ET.Element, dirs: tuple[str, ...]) -> list[tuple[str, str]]:
+    dropped = []
+    for link in root.iter("link"):
+        for kind in ("visual", "collision"):
+            for elem in list(link.findall(kind)):
+                mesh = elem.find("geometry/mesh")
+                if mesh is None:
+                    continue
+                fname = mesh.get("filename", "")
+                path = _resolve_mesh(fname, dirs)
+                if path is not None and os.path.splitext(path)[1].lower() in _MESH_FORMATS:
+                    mesh.set("filename", path)
+                    continue
+                link.remove(elem)
+                dropped.append((link.get("name", "?"), fname))
+    return dropped
+
+
+def _prepare_urdf(robot: Any, min_mass: float, min_inertia: float, limits: bool) -> _Prepared:
+    """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
+    (and without joint ranges unless ``limits``)."""
+    xml = robot.urdf_xml
+    if xml is None:
+        raise URDFError(
+            "this robot was not built from a URDF (Robot.urdf_xml is None): MuJoCo needs the "
+            "URDF text; build it with Robot.from_urdf or pidpbc_pin.load_model",
+            getattr(robot, "source", None),
+        )
+    root = ET.fromstring(xml.encode("utf-8") if isinstance(xml, str) else xml)
+    for old in root.findall("mujoco"):
+        root.remove(old)
+    moving = {
+        j.find("child").get("link")  # type: ignore[union-attr]
+        for j in root.iter("joint")
+        if j.get("type", "fixed") != "fixed" and j.find("child") is not None
+    }
+    adjusted = []
+    for link in root.iter("link"):
+        name = link.get("name", "?")
+        if name in moving:
+            added = _floor_inertial(link, min_mass, min_inertia)
+            if added is not None:
+                adjusted.append((name, *added))
+    dropped = _drop_missing_meshes(root, tuple(getattr(robot, "_package_dirs", ())))
+    if not limits:  # unlimited joints, as Pinocchio's dynamics (and no MuJoCo range warnings)
+        for lim in root.iter("limit"):
+            lim.attrib.pop("lower", None)
+            lim.attrib.pop("upper", None)
+    block = ET.fromstring(f"<mujoco>{_COMPILER}</mujoco>")
+    root.insert(0, block)
+    return _Prepared(ET.tostring(root, encoding="unicode"), tuple(adjusted), tuple(dropped))
+
+
+def _compile(mujoco: Any, prepared: _Prepared, source: str | None) -> Any:
+    try:
+        return mujoco.MjModel.from_xml_string(prepared.xml)
+    except ValueError as exc:
+        msg = " ".join(str(exc).split())
+        found = re.search(r"Element name '([^']*)'", msg)
+        raise URDFError(
+            f"MuJoCo rejected the URDF: {msg}", source,
+            link=found.group(1) if found else None,
+        ) from exc
+
+
+# ---------------------------------------------------------------------------- the plant
+class MujocoPlant:
+    """A robot's URDF simulated by MuJoCo, with its state in the paper's order q = (q_u, q_a).
+
+    Args:
+        robot: the :class:`~pidpbc_pin.Robot` whose URDF, gravity and springs are used.
+        timestep: MuJoCo's physics step h [s] (``model.opt.timestep``).
+        integrator: MuJoCo integrator name, ``"RK4"`` (default), ``"Euler"``,
+            ``"implicit"`` or ``"implicitfast"``.
+        min_mass: smallest mass [kg] of a moving link (MuJoCo refuses massless ones).
+        min_inertia: smallest principal moment [kg m^2] of a moving link.
+        joint_limits: enforce the URDF's joint limits (off by default, as in Pinocchio).
+        damping: keep the URDF's ``<dynamics damping>`` (viscous, [N s/m] or
+            [N m s/rad]), as MuJoCo reads it; ``False`` zeroes it (``pin.aba``'s dynamics).
+        friction: keep the URDF's ``<dynamics friction>`` (MuJoCo's dry friction loss).
+
+    Attributes:
+        robot: the Robot.
+        model, data: the ``mujoco.MjModel`` and ``mujoco.MjData``.
+        qpos_index, dof_index: MuJoCo qpos / dof address of each coordinate (n,).
+        adjusted_links: ``(link, added mass [kg], added moment [kg m^2])`` per link whose
+            inertial was raised to MuJoCo's minimum.
+        dropped_meshes: ``(link, file name)`` per mesh element left out.
+    """
+
+    def __init__(
+        self,
+        robot: Any,
+        timestep: float = 1e-3,
+        *,
+        integrator: str = "RK4",
+        min_mass: float = 1e-12,
+        min_inertia: float = 1e-14,
+        joint_limits: bool = False,
+        damping: bool = True,
+        friction: bool = True,
+    ) -> None:
+        mujoco = _import_mujoco()
+        self._mj = mujoco
+        integrators = {"RK4": mujoco.mjtIntegrator.mjINT_RK4,
+                       "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+                       "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+                       "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+        if integrator not in integrators:
+            raise ConfigurationError(
+                f"integrator must be one of {', '.join(integrators)}, got {integrator!r}"
+            )
+        timestep = _positive(timestep, "timestep [s]")
+        _positive(min_mass, "min_mass [kg]")
+        _positive(min_inertia, "min_inertia [kg m^2]")
+        self.robot = robot
+        prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia), joint_limits)
+        for link, fname in prepared.dropped:
+            warnings.warn(
+                f"link {link!r}: mesh {fname!r} not found or not a format MuJoCo reads "
+                f"({', '.join(_MESH_FORMATS)}); its geometry is left out of the MuJoCo model "
+                "(the dynamics do not depend on it)",
+                MeshWarning,
+                stacklevel=2,
+            )
+        self.adjusted_links = prepared.adjusted
+        self.dropped_meshes = prepared.dropped
+        self.model = m = _compile(mujoco, prepared, getattr(robot, "source", None))
+        self._map_joints()
+        m.opt.timestep = timestep
+        m.opt.integrator = integrators[integrator]
+        m.opt.gravity[:] = np.asarray(robot.gravity, dtype=float)
+        off = mujoco.mjtDisableBit
+        flags = int(off.mjDSBL_CONTACT) | int(off.mjDSBL_AUTORESET)
+        if not joint_limits:
+            flags |= int(off.mjDSBL_LIMIT)
+        m.opt.disableflags |= flags
+        for name, spring in getattr(robot, "springs", {}).items():
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+            m.jnt_stiffness[jid] = spring.stiffness
+            m.qpos_spring[m.jnt_qposadr[jid]] = spring.rest
+        if not damping:
+            m.dof_damping[:] = 0.0
+        if not friction:
+            m.dof_frictionloss[:] = 0.0
+        self.data = mujoco.MjData(m)
+        self._act = self.dof_index[robot.s:]
+        self._full = np.zeros((m.nv, m.nv))
+        self.reset(np.zeros(robot.n))
+
+    def _map_joints(self) -> None:
+        mj, m, robot = self._mj, self.model, self.robot
+        qadr, dadr = [], []
+        for name in robot.coordinate_names:
+            jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
+            if jid < 0:
+                raise URDFError(f"joint {name!r} is missing from the MuJoCo model",
+                                getattr(robot, "source", None), joint=name)
+            qadr.append(int(m.jnt_qposadr[jid]))
+            dadr.append(int(m.jnt_dofadr[jid]))
+        if m.nq != robot.n or m.nv != robot.n:
+            raise URDFError(
+                f"the MuJoCo model has nq = {m.nq}, nv = {m.nv}; the robot has n = {robot.n} "
+                f"one-DOF joints {robot.coordinate_names}", getattr(robot, "source", None))
+        self.qpos_index = np.array(qadr, dtype=np.intp)
+        self.dof_index = np.array(dadr, dtype=np.intp)
+
+    def __repr__(self) -> str:
+        return (f"MujocoPlant({self.robot.name!r}, timestep={self.timestep:g} s, "
+                f"coordinates={list(self.robot.coordinate_names)})")
+
+    @property
+    def timestep(self) -> float:
+        """MuJoCo's physics step h [s]."""
+        return float(self.model.opt.timestep)
+
+    @property
+    def time(self) -> float:
+        """Simulated time since the last :meth:`reset` [s]."""
+        return float(self.data.time)
+
+    @property
+    def q(self) -> np.ndarray:
+        """Configuration (n,) in the order ``robot.coordinate_names`` [m] or [rad]."""
+        return self.data.qpos[self.qpos_index]
+
+    @property
+    def v(self) -> np.ndarray:
+        """Velocity (n,) [m/s] or [rad/s]."""
+        return self.data.qvel[self.dof_index]
+
+    def state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q, v), each (n,), in the paper's order."""
+        return self.q, self.v
+
+    def reset(self, q: Any, v: Any = None) -> None:
+        """Set the state to (q, v) (v = 0 by default), time 0, no applied force."""
+        n = self.robot.n
+        q = _vector(q, n, "q", self.robot.coordinate_names)
+        v = np.zeros(n) if v is None else _vector(v, n, "v", self.robot.coordinate_names)
+        mj, d = self._mj, self.data
+        mj.mj_resetData(self.model, d)
+        d.qpos[self.qpos_index] = q
+        d.qvel[self.dof_index] = v
+        mj.mj_forward(self.model, d)
+
+    def set_torque(self, tau: Any) -> None:
+        """Apply the actuated forces tau (m,) [N] or [N m] as generalised forces."""
+        d = self.data
+        d.qfrc_applied[:] = 0.0
+        d.qfrc_applied[self._act] = tau
+
+    def step(self, tau: Any, dt: float | None = None) -> None:
+        """Advance by dt [s] (default one physics step) with tau (m,) held constant.
+
+        dt must be a whole number of physics steps (``timestep``).
+        """
+        tau = _vector(tau, self.robot.m, "tau", self.robot.actuated_joints)
+        k = 1 if dt is None else self.steps_for(dt)
+        self.set_torque(tau)
+        self._mj.mj_step(self.model, self.data, k)
+
+    def steps_for(self, dt: float) -> int:
+        """Number of physics steps in dt [s]; ConfigurationError unless a whole number."""
+        h = self.timestep
+        dt = _positive(dt, "dt [s]")
+        k = round(dt / h)
+        if k < 1 or abs(k * h - dt) > 1e-9 * dt:
+            raise ConfigurationError(
+                f"dt = {dt!r} s is not a whole number of physics steps of {h!r} s"
+            )
+        return int(k)
+
+    # ------------------------------------------------------------------ dynamics terms
+    def _at(self, q: Any, v: Any, tau: Any = None) -> None:
+        n = self.robot.n
+        d = self.data
+        d.qpos[self.qpos_index] = _vector(q, n, "q", self.robot.coordinate_names)
+        d.qvel[self.dof_index] = (np.zeros(n) if v is None
+                                  else _vector(v, n, "v", self.robot.coordinate_names))
+        self.set_torque(np.zeros(self.robot.m) if tau is None else tau)
+        self._mj.mj_forward(self.model, d)
+
+    def mass_matrix(self, q: Any) -> np.ndarray:
+        """MuJoCo's M(q) (n, n) in the paper's order (``mj_fullM``); changes ``data``."""
+        self._at(q, None)
+        self._mj.mj_fullM(self.model, self.data, self._full)
+        idx = self.dof_index
+        return self._full[np.ix_(idx, idx)].copy()
+
+    def bias_forces(self, q: Any, v: Any) -> np.ndarray:
+        """:math:`C(q,\\dot q)\\dot q + \\nabla V(q)` (n,): MuJoCo's ``qfrc_bias`` (Coriolis,
+        centrifugal, gravity) minus its joint-spring force ``qfrc_spring`` (URDF damping, a
+        separate force ``qfrc_damper``, is not part of it)."""
+        self._at(q, v)
+        d = self.data
+        return (d.qfrc_bias - d.qfrc_spring)[self.dof_index].copy()
+
+    def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
+        """:math:`\\ddot q` (n,) with actuated forces tau (m,), MuJoCo's ``qacc``."""
+        self._at(q, v, _vector(tau, self.robot.m, "tau", self.robot.actuated_joints))
+        return self.data.qacc[self.dof_index].copy()
+
+
+def _positive(x: Any, what: str) -> float:
+    try:
+        val = float(x)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{what} must be a number, got {x!r}") from exc
+    if not (math.isfinite(val) and val > 0):
+        raise ConfigurationError(f"{what} must be finite and > 0, got {x!r}")
+    return val
+
+
+def _vector(x: Any, size: int, what: str, names: Any = ()) -> np.ndarray:
+    arr = np.asarray(x, dtype=float)
+    if arr.ndim == 0 and size == 1:
+        arr = arr.reshape(1)
+    if arr.shape != (size,):
+        raise ConfigurationError(
+            f"{what} has shape {arr.shape}; expected ({size},) (coordinates {tuple(names)})"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"{what} has non-finite entries (NaN or inf): {arr}")
+    return arr
+
+
+# ---------------------------------------------------------------------------- the loop
+class _Stopped(Exception):
+    def __init__(self, stop: Any) -> None:
+        super().__init__(stop.status)
+        self.stop = stop
+
+
+class _MujocoRun:
+    """The sampled-data loop of the engine's :class:`ClosedLoop` with MuJoCo as the plant.
+
+    The controller side (measurement noise, ``sampled_update`` or the held-rate rule, set
+    point switches, records) is the Pinocchio engine's own; only the motion between two
+    instants comes from ``mj_step``.
+    """
+
+    def __init__(self, loop: Any, plant: MujocoPlant, report: Any) -> None:
+        self.loop, self.plant, self.report = loop, plant, report
+        self.ticker = _Ticker(loop)
+        self.h = plant.timestep
+        self.i = 0  # physics steps taken
+        self.qdd: list[np.ndarray] = []
+        p = loop.plant  # the engine's Plant: saturation and disturbance
+        self.d_fun = p._d_fun
+        self.d_const = p._d_const
+        self.applied = np.zeros(loop.m)
+
+    def index(self, t: float) -> int:
+        k = round(t / self.h)
+        if abs(k * self.h - t) > 1e-6 * self.h:
+            raise ConfigurationError(
+                f"engine='mujoco' can stop only at multiples of its physics step h = "
+                f"{self.h!r} s (control_period / substeps); t = {t!r} s is not one: choose "
+                "output times, set-point times and t_final on that grid"
+            )
+        return int(k)
+
+    def apply(self) -> None:
+        """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
+        loop, plant = self.loop, self.plant
+        tau = loop.plant.saturate(loop.held_tau)
+        self.applied = tau if self.d_const is None else tau + self.d_const
+        plant.data.qfrc_applied[plant._act] = self.applied
+
+    def advance(self, t: float, x: np.ndarray) -> None:
+        """Step MuJoCo to time t, read the state into x, stop the run if it must."""
+        k = self.index(t) - self.i
+        plant = self.plant
+        mj, m, d = plant._mj, plant.model, plant.data
+        if k > 0:
+            if self.d_fun is None:
+                mj.mj_step(m, d, k)
+            else:  # d(t) held over each physics step at its midpoint value
+                for j in range(k):
+                    extra = np.asarray(self.d_fun((self.i + j + 0.5) * self.h), dtype=float)
+                    d.qfrc_applied[plant._act] = self.applied + extra
+                    mj.mj_step(m, d)
+            self.i += k
+        n = self.loop.n
+        x[:n] = d.qpos[plant.qpos_index]
+        x[n:2 * n] = d.qvel[plant.dof_index]
+        self.check(t, x)
+        if self.report is not None:
+            self.report(t)
+
+    def check(self, t: float, x: np.ndarray) -> None:
+        """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
+        the engine's ticker, at the ticks where the law is evaluated)."""
+        loop, n = self.loop, self.loop.n
+        xs = x[:2 * n]
+        bound = loop.opts.max_state_norm
+        if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
+            if not np.all(np.isfinite(xs)):
+                raise _Stopped(Stop("nan", t, x.copy(), "the MuJoCo state"))
+            if float(np.max(np.abs(xs))) >= bound:
+                raise _Stopped(Stop("diverged", t, x.copy(), ""))
+
+    def record(self, t: float, x: np.ndarray) -> None:
+        plant = self.plant
+        plant._mj.mj_forward(plant.model, plant.data)  # qacc under the applied force
+        self.loop.record(t, x)
+        self.qdd.append(plant.data.qacc[plant.dof_index].copy())
+
+    def tick(self, t: float, x: np.ndarray) -> None:
+        try:
+            self.ticker.tick(t, x)
+        except NonFinite as exc:
+            raise _Stopped(Stop(exc.status, exc.t, exc.x, exc.what)) from exc
+        self.apply()
+
+    def run(self) -> Any:
+        """Run every segment; returns the engine's ``Stop`` or None."""
+        loop = self.loop
+        o = loop.opts
+        grid = o.grid
+        grid_set = set(grid.tolist())
+        x = loop.initial_state()
+        try:
+            self.index(o.t_final)
+            for seg in range(len(o.controllers)):
+                ta, tb = o.bounds[seg], o.bounds[seg + 1]
+                if seg > 0:
+                    loop.switch(seg, x)
+                ticks = _ticks(ta, tb, o.period, grid)
+                tick_set = set(ticks)
+                inner = grid[(grid > ta) & (grid < tb)].tolist()
+                for te in sorted(set([ta] + ticks + inner)):
+                    self.advance(te, x)
+                    if te in tick_set:
+                        self.tick(te, x)
+                    if te == ta or te in grid_set:
+                        self.record(te, x)
+                self.advance(tb, x)
+                self.record(tb, x)
+        except _Stopped as stopped:
+            return stopped.stop
+        return None
+
+
+def run_mujoco(o: Any) -> Any:
+    """``simulate(..., engine="mujoco")``: the sampled-data closed loop on MuJoCo.
+
+    ``o`` are the engine's validated options (:class:`~pidpbc_pin.simulation.options.Options`).
+    The controller runs as in the Pinocchio engine's sampled-data mode (same ticks, same
+    state update, measurement noise, set-point switches, saturation and records); between
+    instants MuJoCo integrates the plant's URDF with RK4 at the physics step
+    :math:`h = T / \\lceil T / \\mathrm{max\\_step} \\rceil` (h = T by default). Every
+    output time, set-point time and ``t_final`` must be a multiple of h. A time-varying
+    disturbance is held over each physics step at its value at the step's midpoint (an
+    O(h^2) error: MuJoCo's applied force is constant within a step). The URDF's damping
+    follows ``damping``; its dry friction is left out (the Pinocchio engine has none).
+    ``qdd`` is MuJoCo's acceleration; ``method``, ``rtol``, ``atol``, ``max_steps`` do not
+    apply. Divergence and NaN are detected at the output times and ticks, the controller's
+    stop margin at the ticks (as the Pinocchio engine's sampled-data mode does).
+
+    Raises:
+        ConfigurationError: no ``control_period`` (MuJoCo steps a sampled-data loop),
+            ``record_dissipation``, or instants off the physics-step grid.
+    """
+    from .engine import _check_initial_law, _message, _progress
+
+    if o.period <= 0.0:
+        raise ConfigurationError(
+            "engine='mujoco' closes the loop at a fixed control period: pass "
+            "control_period=T [s] (e.g. 1e-3)"
+        )
+    if o.record_dissipation:
+        raise ConfigurationError("record_dissipation is not available with engine='mujoco'")
+    _check_initial_law(o)
+    substeps = max(1, math.ceil(o.period / o.max_step - 1e-9))
+    plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping,
+                        friction=False)
+    plant.reset(o.q0, o.v0)
+    loop = ClosedLoop(o)
+    # MuJoCo integrates no auxiliary quadrature (PID-PBC's V_N along the motion): the
+    # diagnostics fall back to the controller's own V_N(q_u) per sample
+    loop.n_aux, loop.i_w = 0, loop.i_aux
+    loop.dim = loop.i_w
+    run = _MujocoRun(loop, plant, _progress(o))
+    wall0 = time.perf_counter()
+    with np.errstate(over="ignore", invalid="ignore"):
+        stop = run.run()
+    wall = time.perf_counter() - wall0
+    status, message = _message(loop, stop)
+    if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
+        if not loop.records.t or stop.t > loop.records.t[-1]:
+            run.record(stop.t, stop.x)
+    return _result(loop, run, status, message, wall)
+
+
+def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float
+            ) -> Any:
+    """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
+    from .assemble import assemble
+
+    traj = assemble(loop, status, message, wall)
+    qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
+    pending = traj.__dict__.get("_deferred")
+    if pending is None:
+        traj.qdd = qdd
+    else:  # the signals stay deferred; qdd is MuJoCo's, not the Pinocchio plant's
+
+        def evaluate() -> dict[str, Any]:
+            values = pending()
+            values["qdd"] = qdd
+            return values
+
+        traj.__dict__["_deferred"] = evaluate
+    traj.engine = "mujoco"
+    model = run.plant.model
+    stages = 4 if model.opt.integrator == run.plant._mj.mjtIntegrator.mjINT_RK4 else 1
+    traj.nfev = stages * run.i
+    return traj
+
+
+def simulate_mujoco(
+    ctrl: Any,
+    q0: Any,
+    v0: Any = None,
+    t_final: float = 10.0,
+    setpoints: Any = (),
+    *,
+    control_period: float = 1e-3,
+    substeps: int = 1,
+    **options: Any,
+) -> Any:
+    """Closed loop of a protocol controller and the robot's URDF simulated by MuJoCo.
+
+    ``simulate(ctrl, q0, v0, t_final, setpoints, control_period=T, engine="mujoco",
+    max_step=T / substeps, **options)``: at every tick :math:`t_k = kT` the controller
+    measures :math:`(q, \\dot q)(t_k)`, advances its state by the Pinocchio engine's rule
+    (``sampled_update``; PID-PBC: Tustin, :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1}
+    + y_{d,k})`) and computes :math:`\\tau_k`, held over :math:`[t_k, t_{k+1})` (zero-order
+    hold) while MuJoCo integrates eq. lagr with RK4, ``substeps`` physics steps of
+    :math:`h = T/\\mathrm{substeps}` per tick (see :func:`run_mujoco`).
+
+    Args:
+        ctrl: a controller of the engine's protocol (a :class:`~pidpbc_pin.PIDPBC`, ...).
+        q0, v0: initial state (n,) [m]/[rad], [m/s]/[rad/s], order
+            ``ctrl.robot.coordinate_names``; v0 = 0 by default.
+        t_final: final time [s], a multiple of the physics step.
+        setpoints: set-point changes ``[(t, q_star), ...]`` as in ``simulate``.
+        control_period: T [s].
+        substeps: physics steps per control period (an integer >= 1).
+        options: any other keyword of :func:`~pidpbc_pin.simulate` (``n_out``, ``t_eval``,
+            ``plant``, ``damping``, ``disturbance``, ``measurement_noise``, ``seed``,
+            ``torque_limits``, ``det_threshold``, ``max_state_norm``, ``progress``...).
+
+    Returns:
+        The :class:`~pidpbc_pin.simulation.Trajectory` (``engine == "mujoco"``).
+    """
+    from .engine import simulate
+
+    if isinstance(substeps, (bool, np.bool_)) or not (
+            isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise ConfigurationError(f"substeps must be an integer >= 1, got {substeps!r}")
+    if "max_step" in options or "engine" in options:
+        raise ConfigurationError(
+            "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
+        )
+    T = _positive(control_period, "control_period [s]")
+    return simulate(ctrl, q0, v0, t_final, setpoints, control_period=T,
+                    max_step=T / int(substeps), engine="mujoco", **options)
