@@ -44,12 +44,16 @@ _LAZY = {
     "Gains": "controller",
     "GainReport": "controller",
     "PIDPBC": "controller",
+    "BatchResult": "batch",
+    "RunSummary": "batch",
+    "simulate_many": "batch",
 }
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "ActuationError",
     "AssumptionReport",
     "AssumptionResult",
+    "BatchResult",
     "ConfigurationError",
     "EquilibriumError",
     "GainError",
@@ -59,6 +63,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "PIDPBC",
     "PidPbcError",
     "Robot",
+    "RunSummary",
     "SimulationError",
     "Spring",
     "Trajectory",
@@ -68,6 +73,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "check_assumptions",
     "load_model",
     "simulate",
+    "simulate_many",
 ]
 
 

@@ -46,7 +46,7 @@ import pinocchio as pin
 
 from . import _kernels
 from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError
-from .robot import Robot
+from .robot import Robot, _freeze, _read_only_arrays
 
 __all__ = ["EQUILIBRIUM_TOLERANCE", "GainReport", "Gains", "PIDPBC", "SINGULAR_GAIN_TOLERANCE"]
 
@@ -784,6 +784,21 @@ class PIDPBC:
             coordinate_names=robot.coordinate_names,
             controller=repr(self),
         )
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        """What pickling sends (e.g. to the workers of :func:`~pidpbc_pin.simulate_many`):
+        the attributes as they are (the robot pickles itself, see ``Robot.__getstate__``),
+        so that an unpickled controller computes the same torques bit for bit, without
+        re-running the assumption checks of the constructor."""
+        state = self.__dict__.copy()
+        state["_read_only"] = _read_only_arrays(state)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        _freeze(state, state.pop("_read_only", ()))
+        self.__dict__.update(state)
 
 
 @dataclass(frozen=True, repr=False)

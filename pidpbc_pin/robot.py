@@ -860,3 +860,37 @@ class Robot:
             f"Robot({self.name!r}, n={self.n}, s={self.s}, m={self.m}, "
             f"q_u={list(self.unactuated_joints)}, q_a={list(self.actuated_joints)})"
         )
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        """What pickling sends (e.g. to the worker processes of
+        :func:`~pidpbc_pin.simulate_many`): every attribute but the Pinocchio work buffers
+        (``pin.Data``) and the visual geometry, which are rebuilt on arrival. The
+        ``pin.Model`` pickles itself exactly (Pinocchio's serialization), so a robot whose
+        model was edited after loading arrives as it is, not as its URDF says."""
+        state = self.__dict__.copy()
+        for key in ("data", "_data0"):
+            state.pop(key, None)
+        state["_visual_model"] = None
+        state["_read_only"] = _read_only_arrays(state)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        _freeze(state, state.pop("_read_only", ()))
+        self.__dict__.update(state)
+        self.data = self.model.createData()
+        self._data0 = self._model0.createData()
+
+
+def _read_only_arrays(state: Mapping[str, Any]) -> tuple[str, ...]:
+    """Names of the read-only NumPy arrays in an object's ``__dict__`` (pickling drops the
+    flag: :func:`_freeze` sets it again after unpickling)."""
+    return tuple(
+        k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable
+    )
+
+
+def _freeze(state: Mapping[str, Any], names: Iterable[str]) -> None:
+    for k in names:
+        state[k].setflags(write=False)

@@ -1,0 +1,786 @@
+"""Batches of independent closed-loop runs: :func:`simulate_many` and :class:`BatchResult`.
+
+Everything users do after one simulation (basins of attraction, robustness to a plant that is
+not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent calls of
+:func:`~pidpbc_pin.simulate`. :func:`simulate_many` makes them, with
+
+- joblib's local worker processes by default (``n_jobs=-1``: all cores; ``n_jobs=1``: serial,
+  in this process), or a Dask cluster (``backend=client`` or ``backend="dask"``);
+- several runs per task (``chunk_size``) so that sending the controller and starting a task
+  do not dominate short runs;
+- results in input order and equal bit for bit to the serial runs: each run is the same
+  deterministic computation on an exact copy of the controller (``PIDPBC`` and ``Robot``
+  pickle their state exactly), whichever process makes it;
+- memory bounded: unless ``keep_trajectories=True`` a worker sends back only one summary row
+  per run (status, final error, settling time, peak torque, cost), never the trajectory;
+- an error in one run (a configuration where the control law is singular, a bad per-run
+  option) becomes that row's status ``"error"`` and message; arguments that are wrong for
+  every run raise before any run starts.
+"""
+
+from __future__ import annotations
+
+import html
+import inspect
+import math
+import os
+import sys
+import time
+from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError, SimulationError
+from .robot import Robot
+from .simulate import STATUSES, Trajectory, simulate
+
+__all__ = ["BATCH_STATUSES", "BatchResult", "RunSummary", "simulate_many"]
+
+#: Possible values of a run's status: those of :data:`pidpbc_pin.simulate.STATUSES`, and
+#: ``"error"`` for a run that raised before or while running (its message says why).
+BATCH_STATUSES = (*STATUSES, "error")
+
+# Per-run arguments of simulate_many -> the simulate() keyword each one feeds.
+_PER_RUN = {"plants": "plant", "disturbances": "disturbance", "seeds": "seed"}
+_RESERVED = ("ctrl", "q0", "v0")
+_TASKS_PER_WORKER = 4  # default chunking: about this many tasks per worker
+
+
+# ---------------------------------------------------------------------------- result rows
+@dataclass(frozen=True, repr=False)
+class RunSummary:
+    """One run of a batch: the row :class:`BatchResult` holds for it.
+
+    Attributes:
+        index: position of the run in the batch (input order).
+        status: one of :data:`BATCH_STATUSES`.
+        message: the outcome (``Trajectory.message``, or ``"ErrorType: ..."`` for ``"error"``).
+        q0, v0: initial state (n,) [m]/[rad], [m/s]/[rad/s].
+        final_error: :math:`q(t_{end}) - q^\\star(t_{end})` (n,) (NaN for ``"error"``).
+        error_norm: Euclidean norm of ``final_error``.
+        settling_time: ``Trajectory.settling_time(**settling)`` [s] on the recorded samples
+            (``inf``: never settles; NaN for ``"error"``).
+        peak_torque: :math:`\\max_k |\\tau_i(t_k)|` over the recorded samples (m,) [N]/[N m].
+        t_end: last time reached [s]; nfev: vector-field evaluations.
+        wall_time: wall-clock time of the whole ``simulate`` call [s] in its worker.
+        trajectory: the :class:`~pidpbc_pin.Trajectory` when ``keep_trajectories=True``.
+    """
+
+    index: int
+    status: str
+    message: str
+    q0: np.ndarray
+    v0: np.ndarray
+    final_error: np.ndarray
+    error_norm: float
+    settling_time: float
+    peak_torque: np.ndarray
+    t_end: float
+    nfev: int
+    wall_time: float
+    trajectory: Trajectory | None = None
+
+    @property
+    def success(self) -> bool:
+        """True when the run reached ``t_final`` without a stop event."""
+        return self.status == "success"
+
+    def __repr__(self) -> str:
+        return (
+            f"RunSummary(index={self.index}, status={self.status!r}, "
+            f"error_norm={self.error_norm:.3g}, settling_time={self.settling_time:.4g} s, "
+            f"peak_torque={np.array2string(self.peak_torque, precision=4)})"
+        )
+
+
+# ---------------------------------------------------------------------------- result table
+@dataclass(frozen=True, repr=False, eq=False)
+class BatchResult:
+    """Result of :func:`simulate_many`: one row per run, in input order.
+
+    Columns are NumPy arrays with one row per run (``len(result)`` rows). ``result[i]`` is
+    the :class:`RunSummary` of run i; ``result[mask]``, ``result[2:5]`` or
+    ``result[[0, 3]]`` a smaller :class:`BatchResult`. :meth:`to_pandas` gives a
+    ``pandas.DataFrame``; ``print(result)`` a text summary; notebooks show an HTML table.
+
+    Attributes:
+        status, message: (N,) tuples of str (see :data:`BATCH_STATUSES`).
+        q0, v0: initial states (N, n).
+        final_error: (N, n); error_norm: (N,); settling_time: (N,) [s].
+        peak_torque: (N, m) [N]/[N m], over the recorded samples.
+        t_end: (N,) [s]; nfev: (N,) int; wall_time: (N,) [s] per run in its worker.
+        trajectories: a tuple of N :class:`~pidpbc_pin.Trajectory` (``None`` for a run that
+            raised) when ``keep_trajectories=True``, else ``None``.
+        coordinate_names, actuated_names: column labels of q and tau.
+        robot_name: the controller's robot.
+        backend: where the runs were made (``"serial"``, ``"joblib"``, ``"dask"``).
+        workers: number of worker processes (or Dask worker threads) used.
+        chunk_size: runs per task.
+        elapsed: wall-clock time of the whole batch [s].
+    """
+
+    status: tuple[str, ...]
+    message: tuple[str, ...]
+    q0: np.ndarray
+    v0: np.ndarray
+    final_error: np.ndarray
+    error_norm: np.ndarray
+    settling_time: np.ndarray
+    peak_torque: np.ndarray
+    t_end: np.ndarray
+    nfev: np.ndarray
+    wall_time: np.ndarray
+    trajectories: tuple[Trajectory | None, ...] | None = None
+    coordinate_names: tuple[str, ...] = ()
+    actuated_names: tuple[str, ...] = ()
+    robot_name: str = ""
+    backend: str = "serial"
+    workers: int = 1
+    chunk_size: int = 1
+    elapsed: float = float("nan")
+    _COLUMNS = ("q0", "v0", "final_error", "error_norm", "settling_time", "peak_torque",
+                "t_end", "nfev", "wall_time")
+
+    # ------------------------------------------------------------------ table protocol
+    def __len__(self) -> int:
+        return len(self.status)
+
+    def __iter__(self) -> Iterator[RunSummary]:
+        return (self._row(i) for i in range(len(self)))
+
+    def __getitem__(self, key: Any) -> Any:
+        if isinstance(key, (int, np.integer)):
+            i = int(key)
+            if not -len(self) <= i < len(self):
+                raise IndexError(f"run index {i} out of range for a batch of {len(self)} runs")
+            return self._row(i % len(self))
+        idx = self._indices(key)
+        cols = {name: getattr(self, name)[idx] for name in self._COLUMNS}
+        trajs = None if self.trajectories is None else tuple(self.trajectories[i] for i in idx)
+        return BatchResult(
+            status=tuple(self.status[i] for i in idx),
+            message=tuple(self.message[i] for i in idx),
+            **cols,
+            trajectories=trajs,
+            coordinate_names=self.coordinate_names,
+            actuated_names=self.actuated_names,
+            robot_name=self.robot_name,
+            backend=self.backend,
+            workers=self.workers,
+            chunk_size=self.chunk_size,
+            elapsed=self.elapsed,
+        )
+
+    def _indices(self, key: Any) -> np.ndarray:
+        if isinstance(key, slice):
+            return np.arange(len(self))[key]
+        arr = np.asarray(key)
+        if arr.dtype == bool:
+            if arr.shape != (len(self),):
+                raise IndexError(f"boolean mask has shape {arr.shape}; expected ({len(self)},)")
+            return np.flatnonzero(arr)
+        if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
+            raise IndexError(
+                f"index a batch with an int, a slice, integer indices or a boolean mask; got "
+                f"{key!r}"
+            )
+        if arr.size and (arr.min() < -len(self) or arr.max() >= len(self)):
+            raise IndexError(f"run indices out of range for a batch of {len(self)} runs")
+        return arr % max(len(self), 1)
+
+    def _row(self, i: int) -> RunSummary:
+        return RunSummary(
+            index=i,
+            status=self.status[i],
+            message=self.message[i],
+            q0=self.q0[i],
+            v0=self.v0[i],
+            final_error=self.final_error[i],
+            error_norm=float(self.error_norm[i]),
+            settling_time=float(self.settling_time[i]),
+            peak_torque=self.peak_torque[i],
+            t_end=float(self.t_end[i]),
+            nfev=int(self.nfev[i]),
+            wall_time=float(self.wall_time[i]),
+            trajectory=None if self.trajectories is None else self.trajectories[i],
+        )
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def success(self) -> np.ndarray:
+        """Boolean mask (N,) of the runs that reached ``t_final`` without a stop."""
+        return np.array([s == "success" for s in self.status], dtype=bool)
+
+    def counts(self) -> dict[str, int]:
+        """Number of runs of each status present, in the order of :data:`BATCH_STATUSES`."""
+        return {s: self.status.count(s) for s in BATCH_STATUSES if s in self.status}
+
+    @property
+    def runs_per_second(self) -> float:
+        """Runs over the wall-clock time of the whole batch [1/s]."""
+        return len(self) / self.elapsed if self.elapsed > 0 else float("nan")
+
+    # ------------------------------------------------------------------ export
+    def to_pandas(self) -> Any:
+        """A ``pandas.DataFrame``, one row per run in input order (index ``run``).
+
+        Columns: ``status``, ``message``, ``q0[joint]``, ``v0[joint]``, ``error[joint]``,
+        ``error_norm``, ``settling_time``, ``peak_tau[joint]``, ``t_end``, ``nfev``,
+        ``wall_time``.
+
+        Raises:
+            ImportError: pandas is not installed (the message says how to install it).
+        """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError(
+                "BatchResult.to_pandas() needs pandas, which is not installed: "
+                "pip install pandas (or read the columns, e.g. result.error_norm, directly)"
+            ) from exc
+        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
+        act = self.actuated_names or tuple(f"tau{i}" for i in range(self.peak_torque.shape[1]))
+        cols: dict[str, Any] = {"status": list(self.status), "message": list(self.message)}
+        for key, arr, labels in (("q0", self.q0, names), ("v0", self.v0, names),
+                                 ("error", self.final_error, names)):
+            for j, lab in enumerate(labels):
+                cols[f"{key}[{lab}]"] = arr[:, j]
+        cols["error_norm"] = self.error_norm
+        cols["settling_time"] = self.settling_time
+        for j, lab in enumerate(act):
+            cols[f"peak_tau[{lab}]"] = self.peak_torque[:, j]
+        cols["t_end"] = self.t_end
+        cols["nfev"] = self.nfev
+        cols["wall_time"] = self.wall_time
+        return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="run"))
+
+    # ------------------------------------------------------------------ display
+    def _stats(self) -> list[tuple[str, str]]:
+        ok = self.success
+        counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
+        rows = [("runs", f"{len(self)}: {counts}"),
+                ("backend", f"{self.backend}, {self.workers} worker(s), {self.chunk_size} run(s) "
+                            f"per task"),
+                ("elapsed", f"{self.elapsed:.3g} s ({self.runs_per_second:.3g} runs/s)")]
+        if np.any(ok):
+            e, ts = self.error_norm[ok], self.settling_time[ok]
+            rows.append(("|final error| (success)",
+                         f"median {np.median(e):.3g}, max {np.max(e):.3g}"))
+            fin = ts[np.isfinite(ts)]
+            settled = f"median {np.median(fin):.4g} s" if fin.size else "none settled"
+            rows.append(("settling time (success)", f"{settled}; {fin.size} of {ts.size} settle"))
+            rows.append(("peak |tau| (success)",
+                         np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4)))
+        return rows
+
+    def summary(self, failures: int = 5) -> str:
+        """A text summary: counts per status, cost, error and settling statistics of the
+        successful runs, and the messages of the first ``failures`` runs that did not
+        succeed."""
+        lines = [f"BatchResult for {self.robot_name!r}"]
+        lines += [f"  {k}: {v}" for k, v in self._stats()]
+        bad = np.flatnonzero(~self.success)
+        for i in bad[:failures]:
+            lines.append(f"  run {i} ({self.status[i]}): {self.message[i]}")
+        if bad.size > failures:
+            lines.append(f"  ... and {bad.size - failures} more runs that did not succeed")
+        return "\n".join(lines)
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def __repr__(self) -> str:
+        counts = ", ".join(f"{k}={v}" for k, v in self.counts().items())
+        return (f"BatchResult({self.robot_name!r}, N={len(self)}, {counts}, "
+                f"backend={self.backend!r})")
+
+    def _repr_html_(self, rows: int = 10) -> str:
+        esc = html.escape
+        head = "".join(f"<tr><th style='text-align:left'>{esc(k)}</th><td>{esc(v)}</td></tr>"
+                       for k, v in self._stats())
+        cells = []
+        for r in list(self)[:rows]:
+            cells.append(
+                f"<tr><td>{r.index}</td><td>{esc(r.status)}</td><td>{r.error_norm:.3g}</td>"
+                f"<td>{r.settling_time:.4g}</td>"
+                f"<td>{esc(np.array2string(r.peak_torque, precision=4))}</td>"
+                f"<td>{r.wall_time * 1e3:.3g}</td></tr>"
+            )
+        more = (f"<p>... {len(self) - rows} more runs (<code>to_pandas()</code>)</p>"
+                if len(self) > rows else "")
+        return (
+            f"<div><b>BatchResult</b> for <code>{esc(self.robot_name)}</code>"
+            f"<table>{head}</table><table><tr><th>run</th><th>status</th><th>|error|</th>"
+            f"<th>settling [s]</th><th>peak |tau|</th><th>wall [ms]</th></tr>"
+            f"{''.join(cells)}</table>{more}</div>"
+        )
+
+
+# ---------------------------------------------------------------------------- the workers
+def _summarise(traj: Trajectory, settling: Mapping[str, Any]) -> tuple[Any, ...]:
+    """(status, message, final error, error norm, settling time, peak |tau|, t_end, nfev)."""
+    err = np.asarray(traj.final_error(), dtype=float)
+    tau = np.abs(np.asarray(traj.tau, dtype=float))
+    finite = np.isfinite(tau)
+    peak = np.where(finite.any(axis=0), np.where(finite, tau, -np.inf).max(axis=0), np.nan)
+    ts = traj.settling_time(**settling) if traj.success else float("nan")
+    return (traj.status, traj.message, err, float(np.linalg.norm(err)), float(ts), peak,
+            traj.t_end, int(traj.nfev))
+
+
+def _run_chunk(
+    ctrl: Any,
+    common: Mapping[str, Any],
+    jobs: Sequence[tuple[int, np.ndarray, np.ndarray, Mapping[str, Any]]],
+    keep: bool,
+    settling: Mapping[str, Any],
+) -> list[tuple[Any, ...]]:
+    """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
+
+    A row is ``(index, status, message, final error, error norm, settling time, peak
+    |tau|, t_end, nfev, wall time, trajectory or None)``; the trajectory is kept only when
+    ``keep``, and then without its controller (the caller has it) so that no copy of the
+    robot travels back.
+    """
+    n, m = ctrl.robot.n, ctrl.robot.m
+    rows = []
+    for index, q0, v0, extra in jobs:
+        wall0 = time.perf_counter()
+        try:
+            traj = simulate(ctrl, q0, v0=v0, **{**common, **extra})
+            summary = _summarise(traj, settling)
+        except Exception as exc:  # one bad run must not stop the batch: it is its row's status
+            traj = None
+            summary = ("error", f"{type(exc).__name__}: {exc}", np.full(n, np.nan), np.nan,
+                       np.nan, np.full(m, np.nan), np.nan, 0)
+        wall = time.perf_counter() - wall0
+        if traj is not None and keep:
+            traj.controller = None
+        rows.append((index, *summary, wall, traj if keep else None))
+    return rows
+
+
+# ---------------------------------------------------------------------------- validation
+def _vectors(x: Any, what: str, n: int, names: Sequence[str]) -> np.ndarray:
+    """(n,) or (N, n) finite float64 -> (1 or N, n)."""
+    try:
+        arr = np.array(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{what} must be numbers, shape (N, {n}) or ({n},)") from exc
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != n:
+        raise ConfigurationError(
+            f"{what} has shape {np.shape(x)}; expected (N, {n}) or ({n},) for coordinates "
+            f"{tuple(names)}"
+        )
+    bad = np.argwhere(~np.isfinite(arr))
+    if bad.size:
+        i, j = (int(b) for b in bad[0])
+        raise ConfigurationError(f"{what}[{i}] has a non-finite entry at {names[j]!r}")
+    return arr
+
+
+def _per_run_list(value: Any, what: str) -> list[Any]:
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
+        raise ConfigurationError(
+            f"{what} must be a sequence with one entry per run, got {type(value).__name__}"
+        )
+    return list(value)
+
+
+def _batch_size(sizes: Mapping[str, int]) -> int:
+    """The common number of runs N of the per-run arguments (1 when none fixes it)."""
+    fixed = {k: v for k, v in sizes.items() if v != 1 or k in ("plants", "disturbances",
+                                                               "seeds", "options")}
+    distinct = sorted(set(fixed.values()))
+    if len(distinct) > 1:
+        given = ", ".join(f"{k} has {v}" for k, v in fixed.items())
+        raise ConfigurationError(
+            f"the per-run arguments disagree on the number of runs: {given}; give each "
+            "either one entry per run or (q0s, v0s only) a single state for every run"
+        )
+    return distinct[0] if distinct else 1
+
+
+def _check_keywords(keys: Iterable[str], what: str, accepted: set[str] | None) -> None:
+    for key in keys:
+        if key in _RESERVED:
+            raise ConfigurationError(
+                f"{what} cannot set {key!r}: simulate_many passes ctrl, q0 (from q0s) and v0 "
+                "(from v0s) itself"
+            )
+        if accepted is not None and key not in accepted:
+            raise ConfigurationError(
+                f"{what} has {key!r}, which simulate() does not accept; it accepts "
+                + ", ".join(sorted(accepted))
+            )
+
+
+def _simulate_keywords() -> set[str] | None:
+    """simulate()'s keyword names (None when it takes any keyword)."""
+    params = inspect.signature(simulate).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return None
+    return {p.name for p in params if p.kind is not inspect.Parameter.POSITIONAL_ONLY
+            and p.name not in _RESERVED}
+
+
+def _spawn_seeds(seed: int, N: int) -> list[int]:
+    """N independent seeds derived from one (NumPy's SeedSequence spawning)."""
+    return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(N)]
+
+
+@dataclass
+class _Plan:
+    """The validated batch: N runs, their initial states and per-run keywords."""
+
+    q0s: np.ndarray
+    v0s: np.ndarray
+    extras: list[dict[str, Any]]
+    common: dict[str, Any]
+    settling: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def N(self) -> int:
+        return self.q0s.shape[0]
+
+
+def _plan(ctrl: Any, q0s: Any, v0s: Any, per_run: Mapping[str, Any], options: Any,
+          common: dict[str, Any], settling: Mapping[str, Any] | None) -> _Plan:
+    """Validate every argument and broadcast the per-run ones to N runs."""
+    robot = getattr(ctrl, "robot", None)
+    if robot is None or not hasattr(robot, "n"):
+        raise ConfigurationError(
+            f"ctrl must be a controller with a .robot (e.g. a pidpbc_pin.PIDPBC), got "
+            f"{type(ctrl).__name__}"
+        )
+    n, names = robot.n, tuple(robot.coordinate_names)
+    accepted = _simulate_keywords()
+    _check_keywords(common, "the common keywords", accepted)
+    q = _vectors(q0s, "q0s", n, names)
+    v = np.zeros((1, n)) if v0s is None else _vectors(v0s, "v0s", n, names)
+    lists: dict[str, list[Any]] = {}
+    for arg, value in per_run.items():
+        if value is None:
+            continue
+        key = _PER_RUN[arg]
+        if accepted is not None and key not in accepted:
+            raise ConfigurationError(
+                f"{arg}= needs simulate({key}=...), which this version of simulate() does "
+                "not accept"
+            )
+        if key in common:
+            raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
+        if arg == "seeds" and isinstance(value, (int, np.integer)):
+            continue  # spawned once N is known
+        lists[arg] = _per_run_list(value, arg)
+    if options is not None:
+        lists["options"] = _per_run_list(options, "options")
+    sizes = {"q0s": q.shape[0], "v0s": v.shape[0], **{k: len(x) for k, x in lists.items()}}
+    N = _batch_size(sizes)
+    extras: list[dict[str, Any]] = [{} for _ in range(N)]
+    for arg, values in lists.items():
+        for i, val in enumerate(values):
+            if arg == "options":
+                if not isinstance(val, Mapping):
+                    raise ConfigurationError(
+                        f"options[{i}] must be a dict of simulate() keywords, got "
+                        f"{type(val).__name__}"
+                    )
+                _check_keywords(val, f"options[{i}]", accepted)
+                clash = set(val) & (set(extras[i]) | {_PER_RUN[a] for a in lists if a in _PER_RUN})
+                if clash:
+                    raise ConfigurationError(
+                        f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
+                    )
+                extras[i].update(val)
+            else:
+                if arg == "plants" and not isinstance(val, Robot):
+                    raise ConfigurationError(
+                        f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
+                    )
+                extras[i][_PER_RUN[arg]] = val
+    seeds = per_run.get("seeds")
+    if isinstance(seeds, (int, np.integer)):
+        for i, s in enumerate(_spawn_seeds(int(seeds), N)):
+            extras[i]["seed"] = s
+    settling = {"band": 0.02} if settling is None else dict(settling)
+    _check_settling(settling)
+    _check_settling_values(settling)
+    return _Plan(np.broadcast_to(q, (N, n)).copy(), np.broadcast_to(v, (N, n)).copy(), extras,
+                 common, settling)
+
+
+def _check_settling(settling: Mapping[str, Any]) -> None:
+    accepted = set(inspect.signature(Trajectory.settling_time).parameters) - {"self"}
+    unknown = set(settling) - accepted
+    if unknown:
+        raise ConfigurationError(
+            f"settling has {sorted(unknown)}; Trajectory.settling_time accepts "
+            + ", ".join(sorted(accepted))
+        )
+
+
+def _check_settling_values(settling: Mapping[str, Any]) -> None:
+    band = settling.get("band", 0.02)
+    if not (isinstance(band, (int, float, np.floating)) and math.isfinite(band) and band > 0):
+        raise ConfigurationError(f"settling band must be finite and > 0, got {band!r}")
+    absolute = settling.get("absolute")
+    if absolute is not None:
+        b = np.asarray(absolute, dtype=float)
+        if np.any(b <= 0) or not np.all(np.isfinite(b)):
+            raise ConfigurationError(
+                f"settling absolute band must be finite and > 0, got {absolute!r}"
+            )
+    if settling.get("reference", "initial") not in ("initial", "peak"):
+        raise ConfigurationError(
+            f"settling reference must be 'initial' or 'peak', got {settling['reference']!r}"
+        )
+
+
+# ---------------------------------------------------------------------------- backends
+def _chunks(plan: _Plan, size: int) -> list[list[tuple[int, np.ndarray, np.ndarray, dict]]]:
+    jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
+    return [jobs[k:k + size] for k in range(0, len(jobs), size)]
+
+
+def _progress_bar(show: bool | None, total: int, tasks: int) -> Any:
+    """A tqdm bar counting runs, or None. ``None``: shown when stderr is a terminal and the
+    batch has more than one task."""
+    if show is None:
+        show = tasks > 1 and bool(getattr(sys.stderr, "isatty", lambda: False)())
+    if not show:
+        return None
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, unit="run", desc="simulate_many", leave=False)
+
+
+def _collect(results: Iterable[list[tuple[Any, ...]]], bar: Any) -> list[tuple[Any, ...]]:
+    rows: list[tuple[Any, ...]] = []
+    try:
+        for chunk in results:
+            rows.extend(chunk)
+            if bar is not None:
+                bar.update(len(chunk))
+    finally:
+        if bar is not None:
+            bar.close()
+    rows.sort(key=lambda r: r[0])
+    return rows
+
+
+def _run_serial(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any) -> list:
+    return _collect((_run_chunk(ctrl, plan.common, c, keep, plan.settling) for c in chunks), bar)
+
+
+def _run_joblib(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any, workers: int
+                ) -> list:
+    from joblib import Parallel, delayed
+
+    parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
+    tasks = (delayed(_run_chunk)(ctrl, plan.common, c, keep, plan.settling) for c in chunks)
+    return _collect(parallel(tasks), bar)
+
+
+def _run_dask(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any, client: Any
+              ) -> list:
+    from dask.distributed import as_completed
+
+    # The controller (robot included) goes to every worker once, not with every task.
+    remote = client.scatter(ctrl, broadcast=True, hash=False)
+    futures = [client.submit(_run_chunk, remote, plan.common, c, keep, plan.settling,
+                             pure=False) for c in chunks]
+    try:
+        return _collect((f.result() for f in as_completed(futures)), bar)
+    except Exception as exc:
+        raise SimulationError(f"the Dask backend failed: {type(exc).__name__}: {exc}") from exc
+    finally:
+        client.cancel(futures)
+
+
+def _dask_client(backend: Any) -> Any:
+    """The dask.distributed Client of ``backend="dask"`` (the current one) or a Client."""
+    try:
+        from dask.distributed import Client, default_client
+    except ImportError as exc:
+        raise ConfigurationError(
+            "backend='dask' or a Dask client needs dask.distributed, which is not installed: "
+            "pip install 'pidpbc_pin[dask]'"
+        ) from exc
+    if isinstance(backend, Client):
+        return backend
+    try:
+        return default_client()
+    except ValueError as exc:
+        raise ConfigurationError(
+            "backend='dask' uses the current dask.distributed Client, and none is running: "
+            "start one (client = dask.distributed.Client(...)) or pass backend=client"
+        ) from exc
+
+
+def _backend(backend: Any, n_jobs: Any, N: int) -> tuple[str, Any, int]:
+    """(kind, client or None, workers) for ``backend`` and ``n_jobs``."""
+    if isinstance(backend, str) and backend == "dask" or (
+        backend is not None and not isinstance(backend, str)
+        and type(backend).__module__.startswith("distributed")
+    ):
+        client = _dask_client(backend)
+        workers = max(1, sum(client.nthreads().values()))
+        return "dask", client, workers
+    if backend not in (None, "joblib"):
+        raise ConfigurationError(
+            f"backend must be None or 'joblib' (local processes), 'dask' (the current "
+            f"dask.distributed Client) or a dask.distributed.Client; got {backend!r}"
+        )
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or n_jobs == 0:
+        raise ConfigurationError(
+            f"n_jobs must be a nonzero integer (-1: all cores, 1: serial), got {n_jobs!r}"
+        )
+    cores = os.cpu_count() or 1
+    workers = int(n_jobs) if n_jobs > 0 else max(1, cores + 1 + int(n_jobs))
+    workers = min(workers, N)
+    return ("serial", None, 1) if workers == 1 else ("joblib", None, workers)
+
+
+# ---------------------------------------------------------------------------- entry point
+def simulate_many(
+    ctrl: Any,
+    q0s: Any,
+    v0s: Any = None,
+    *,
+    plants: Sequence[Robot] | None = None,
+    disturbances: Sequence[Any] | None = None,
+    seeds: int | Sequence[Any] | None = None,
+    options: Sequence[Mapping[str, Any]] | None = None,
+    n_jobs: int = -1,
+    backend: Any = None,
+    chunk_size: int | None = None,
+    keep_trajectories: bool = False,
+    progress: bool | None = None,
+    settling: Mapping[str, Any] | None = None,
+    **kwargs: Any,
+) -> BatchResult:
+    """Run independent closed loops ``simulate(ctrl, q0s[i], v0=v0s[i], **kwargs, ...)``.
+
+    Each run i is the closed loop of :func:`~pidpbc_pin.simulate` (eq. lagr with the
+    controller's torque) from :math:`(q_0^{(i)}, \\dot q_0^{(i)})`, with the keywords
+    ``kwargs`` common to all runs and the run's own variations. The runs are made on joblib's
+    local worker processes, or on a Dask cluster, several per task; the table comes back in
+    input order, and each row is equal bit for bit to the serial run (``n_jobs=1``).
+
+    **Broadcasting.** ``q0s`` is (N, n), or one configuration (n,) for every run; ``v0s``
+    likewise (default zero). ``plants``, ``disturbances``, ``seeds`` and ``options`` have
+    one entry per run. Every argument with more than one entry must have the same number N
+    (a :class:`~pidpbc_pin.ConfigurationError` names each argument and its size); with
+    none of them N = 1. A variation shared by every run is a common keyword instead
+    (``plant=robot``, ``disturbance=...``, ``t_final=...``).
+
+    Args:
+        ctrl: the controller (a :class:`~pidpbc_pin.PIDPBC` or any controller
+            :func:`~pidpbc_pin.simulate` accepts); it must pickle (PIDPBC and Robot do) to
+            reach worker processes.
+        q0s: initial configurations (N, n) or (n,) [m]/[rad], order
+            ``ctrl.robot.coordinate_names``.
+        v0s: initial velocities (N, n) or (n,) [m/s]/[rad/s]; default zero.
+        plants: per-run plants, one :class:`~pidpbc_pin.Robot` per run (``simulate(...,
+            plant=)``: the motion of run i comes from ``plants[i]``).
+        disturbances: per-run ``simulate(..., disturbance=)`` values.
+        seeds: per-run ``simulate(..., seed=)`` values, or one int from which N independent
+            seeds are spawned (``numpy.random.SeedSequence(seeds).spawn(N)``).
+        options: per-run dicts of further ``simulate`` keywords (e.g. ``{"z1_0": ...}``,
+            ``{"setpoints": [...]}``), over the common ones.
+        n_jobs: joblib worker processes: -1 all cores, -k all but k - 1, 1 serial in this
+            process (no worker). Not used with a Dask backend (the cluster's threads are).
+        backend: ``None`` or ``"joblib"``: local processes (joblib's loky); ``"dask"``: the
+            current ``dask.distributed`` Client; or a ``dask.distributed.Client``.
+        chunk_size: runs per task; default about N / (4 x workers), so that each worker gets
+            about 4 tasks (per-task overhead amortised, load still balanced).
+        keep_trajectories: also return every :class:`~pidpbc_pin.Trajectory` (memory grows
+            with N x samples); by default workers return only the summary rows.
+        progress: a tqdm progress bar: True, False, or None (shown when stderr is a terminal
+            and the batch has more than one task).
+        settling: keywords of :meth:`~pidpbc_pin.Trajectory.settling_time` for the
+            settling-time column (default ``{"band": 0.02}``).
+        kwargs: ``simulate`` keywords common to all runs (``t_final``, ``n_out``,
+            ``setpoints``, ``rtol``...).
+
+    Returns:
+        A :class:`BatchResult`, one row per run in input order. A run that raised (a start
+        where the control law is singular, a bad per-run option) has status ``"error"``
+        and the exception in its message; the batch goes on.
+
+    Raises:
+        ConfigurationError: shapes, sizes or types of the batch arguments, unknown
+            keywords, a bad ``n_jobs``, ``backend``, ``chunk_size`` or ``settling``, Dask
+            asked for but not installed or not running (raised before any run starts).
+        SimulationError: the Dask cluster failed (not a run: runs fail into their rows).
+
+    Example:
+        >>> import numpy as np, pidpbc_pin as pp
+        >>> robot = pp.load_model("cart_pendulum_incline")
+        >>> gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+        >>> ctrl = pp.PIDPBC(robot, gains, [0.0, 0.0], cancel_potential=False)
+        >>> q0s = [[0.3, -0.6], [0.1, 0.4]]
+        >>> runs = pp.simulate_many(ctrl, q0s, t_final=2.0, n_out=2, n_jobs=1)
+        >>> len(runs), runs.counts()
+        (2, {'success': 2})
+    """
+    plan = _plan(ctrl, q0s, v0s, {"plants": plants, "disturbances": disturbances,
+                                   "seeds": seeds}, options, dict(kwargs), settling)
+    kind, client, workers = _backend(backend, n_jobs, plan.N)
+    if chunk_size is None:
+        size = max(1, math.ceil(plan.N / (_TASKS_PER_WORKER * workers)))
+    elif isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool) \
+            and chunk_size >= 1:
+        size = int(chunk_size)
+    else:
+        raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    chunks = _chunks(plan, size)
+    bar = _progress_bar(progress, plan.N, len(chunks))
+    keep = bool(keep_trajectories)
+    t0 = time.perf_counter()
+    if kind == "dask":
+        rows = _run_dask(ctrl, plan, chunks, keep, bar, client)
+    elif kind == "joblib":
+        rows = _run_joblib(ctrl, plan, chunks, keep, bar, workers)
+    else:
+        rows = _run_serial(ctrl, plan, chunks, keep, bar)
+    elapsed = time.perf_counter() - t0
+    return _table(ctrl, plan, rows, keep, kind, workers, size, elapsed)
+
+
+def _table(ctrl: Any, plan: _Plan, rows: list, keep: bool, kind: str, workers: int,
+           size: int, elapsed: float) -> BatchResult:
+    robot = ctrl.robot
+    trajs = None
+    if keep:
+        trajs = tuple(r[10] for r in rows)
+        for t in trajs:  # workers send trajectories without their controller: ctrl is it
+            if t is not None and t.controller is None:
+                t.controller = ctrl
+    n_act = robot.m
+    return BatchResult(
+        status=tuple(str(r[1]) for r in rows),
+        message=tuple(str(r[2]) for r in rows),
+        q0=plan.q0s,
+        v0=plan.v0s,
+        final_error=np.array([r[3] for r in rows], dtype=float).reshape(plan.N, robot.n),
+        error_norm=np.array([r[4] for r in rows], dtype=float),
+        settling_time=np.array([r[5] for r in rows], dtype=float),
+        peak_torque=np.array([r[6] for r in rows], dtype=float).reshape(plan.N, n_act),
+        t_end=np.array([r[7] for r in rows], dtype=float),
+        nfev=np.array([r[8] for r in rows], dtype=np.int64),
+        wall_time=np.array([r[9] for r in rows], dtype=float),
+        trajectories=trajs,
+        coordinate_names=tuple(robot.coordinate_names),
+        actuated_names=tuple(getattr(robot, "actuated_joints", ())),
+        robot_name=str(getattr(robot, "name", "")),
+        backend=kind,
+        workers=workers,
+        chunk_size=size,
+        elapsed=elapsed,
+    )
