@@ -556,7 +556,7 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> Any:
         return None
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, unit="run", desc="simulate_many", leave=False)
+    return tqdm(total=total, unit="run", desc="simulate_many", leave=True)
 
 
 def _collect(results: Iterable[list[tuple[Any, ...]]], bar: Any) -> list[tuple[Any, ...]]:

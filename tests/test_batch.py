@@ -1,0 +1,335 @@
+"""simulate_many: batches on joblib processes and a real Dask cluster, equal to serial runs.
+
+Every comparison between backends is exact (``np.array_equal``): a batch run must be the same
+computation as the serial run, whichever process makes it.
+"""
+
+from __future__ import annotations
+
+import doctest
+import gc
+import inspect
+import math
+import pickle
+import sys
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import pidpbc_pin as pp
+from pidpbc_pin import batch as batch_module
+from pidpbc_pin.errors import ConfigurationError
+
+PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+#: short runs: the point is equality and bookkeeping, not the motion
+SHORT = {"t_final": 1.5, "n_out": 7}
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return pp.load_model("cart_pendulum_incline")
+
+
+@pytest.fixture(scope="module")
+def ctrl(robot):
+    return pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
+
+
+@pytest.fixture(scope="module")
+def q_singular(ctrl):
+    """A pendulum angle where det K(q_u) = 0 (A5 fails): simulate refuses to start there."""
+    return brentq(lambda x: ctrl.det_gain(np.array([x, 0.0])), -0.5, 0.0)
+
+
+@pytest.fixture(scope="module")
+def q0s(q_singular):
+    """Runs that succeed, one that stops (singular_gain) and one that cannot start."""
+    return np.array([
+        [0.2, -0.6],
+        [q_singular, -0.6],  # raises SimulationError: row status "error"
+        [0.6, 0.5],  # stops: det K(q_u) -> 0 along the motion
+        [-0.34, 0.0],
+        [0.1, 0.3],
+    ])
+
+
+@pytest.fixture(scope="module")
+def serial(ctrl, q0s):
+    return pp.simulate_many(ctrl, q0s, n_jobs=1, keep_trajectories=True, **SHORT)
+
+
+def _same_trajectory(a, b) -> bool:
+    for name in a._ARRAYS:
+        x, y = getattr(a, name), getattr(b, name)
+        if (x is None) != (y is None):
+            return False
+        if x is not None and not np.array_equal(x, y, equal_nan=True):
+            return False
+    return (a.status, a.message, a.nfev) == (b.status, b.message, b.nfev)
+
+
+def _same_table(a, b) -> None:
+    assert a.status == b.status and a.message == b.message
+    for name in ("q0", "v0", "final_error", "error_norm", "settling_time", "peak_torque",
+                 "t_end", "nfev"):
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    if a.trajectories is not None and b.trajectories is not None:
+        for i, (ta, tb) in enumerate(zip(a.trajectories, b.trajectories, strict=True)):
+            assert (ta is None) == (tb is None), i
+            assert ta is None or _same_trajectory(ta, tb), f"run {i} differs"
+
+
+# ---------------------------------------------------------------------------- pickling
+def test_robot_pickles_exactly(robot, rng):
+    clone = pickle.loads(pickle.dumps(robot))
+    assert clone.model == robot.model and clone.coordinate_names == robot.coordinate_names
+    assert clone.data is not robot.data and not clone.gravity.flags.writeable
+    assert "data" not in robot.__getstate__()  # the work buffers are rebuilt, not sent
+    for _ in range(5):
+        q, v, tau = rng.normal(size=2), rng.normal(size=2), rng.normal(size=1)
+        assert np.array_equal(clone.mass_matrix(q), robot.mass_matrix(q))
+        assert np.array_equal(clone.forward_dynamics(q, v, tau), robot.forward_dynamics(q, v, tau))
+        assert np.array_equal(clone.coupling_potential(q[:1]), robot.coupling_potential(q[:1]))
+
+
+def test_robot_with_springs_and_generated_urdf_pickles_exactly(rng):
+    robot = pp.load_model("cart_pendulum_incline", pendulum_mass=0.1234567890123)
+    robot = pp.Robot.from_urdf(robot.urdf_xml, gravity=(0.0, 0.3, -9.7), springs={"cart": 3.3})
+    clone = pickle.loads(pickle.dumps(robot))
+    assert clone.springs == robot.springs and np.array_equal(clone.gravity, robot.gravity)
+    q = rng.normal(size=2)
+    assert clone.potential_energy(q) == robot.potential_energy(q)
+    assert np.array_equal(clone.potential_gradient(q), robot.potential_gradient(q))
+
+
+def test_controller_pickles_exactly(ctrl, rng):
+    clone = pickle.loads(pickle.dumps(ctrl))
+    assert not clone.q_star.flags.writeable and not clone.KP.flags.writeable
+    for _ in range(5):
+        q, v, z1 = rng.normal(size=2) * 0.3, rng.normal(size=2), rng.normal(size=1)
+        assert np.array_equal(clone.torque(q, v, z1), ctrl.torque(q, v, z1))
+        assert clone.lyapunov(q, v) == ctrl.lyapunov(q, v)
+    q0 = np.array([0.2, -0.6])
+    assert _same_trajectory(pp.simulate(clone, q0, **SHORT), pp.simulate(ctrl, q0, **SHORT))
+
+
+# ---------------------------------------------------------------------------- the table
+def test_rows_summarise_the_serial_simulate_calls(ctrl, q0s, serial):
+    assert len(serial) == len(q0s) and serial.backend == "serial"
+    assert serial.status[1] == "error" and "SimulationError" in serial.message[1]
+    assert "det K" in serial.message[1] and serial.trajectories[1] is None
+    assert serial.status[2] == "singular_gain"
+    assert serial.counts() == {"success": 3, "singular_gain": 1, "error": 1}
+    for i in (0, 2, 3, 4):
+        direct = pp.simulate(ctrl, q0s[i], **SHORT)
+        row = serial[i]
+        assert row.index == i and np.array_equal(row.q0, q0s[i])
+        assert np.array_equal(row.final_error, direct.q[-1] - direct.q_star[-1])
+        assert row.error_norm == float(np.linalg.norm(direct.final_error()))
+        peak = np.nanmax(np.abs(direct.tau), axis=0)
+        assert np.array_equal(row.peak_torque, peak), (i, row.peak_torque, peak)
+        expected = direct.settling_time(band=0.02) if direct.success else math.nan
+        assert row.settling_time == expected or (math.isnan(expected)
+                                                 and math.isnan(row.settling_time))
+        assert row.t_end == direct.t_end and row.nfev == direct.nfev
+        assert _same_trajectory(row.trajectory, direct)
+        assert row.trajectory.controller is ctrl
+
+
+def test_indexing_and_subtables(serial):
+    assert serial[-1].index == 4 and serial[4].status == serial.status[4]
+    ok = serial[serial.success]
+    assert len(ok) == 3 and ok.status == ("success",) * 3
+    assert np.array_equal(serial[[0, 3]].q0, serial.q0[[0, 3]])
+    assert serial[1:3].status == serial.status[1:3]
+    assert [r.index for r in serial] == list(range(5))
+    with pytest.raises(IndexError, match="out of range"):
+        serial[5]
+    with pytest.raises(IndexError, match="mask has shape"):
+        serial[np.array([True, False])]
+
+
+def test_text_and_html_summaries(serial):
+    text = str(serial)
+    assert "success 3, singular_gain 1, error 1" in text
+    assert "run 1 (error): SimulationError" in text and "run 2 (singular_gain)" in text
+    page = serial._repr_html_()
+    assert page.count("<tr>") >= 1 + len(serial) and "singular_gain" in page
+    assert "N=5" in repr(serial)
+
+
+def test_to_pandas(serial):
+    pd = pytest.importorskip("pandas")
+    df = serial.to_pandas()
+    assert isinstance(df, pd.DataFrame) and df.index.name == "run" and len(df) == 5
+    assert list(df["status"]) == list(serial.status)
+    assert np.array_equal(df["error[pendulum]"].to_numpy(), serial.final_error[:, 0],
+                          equal_nan=True)
+    assert np.array_equal(df["peak_tau[cart]"].to_numpy(), serial.peak_torque[:, 0],
+                          equal_nan=True)
+    assert np.array_equal(df["q0[cart]"].to_numpy(), serial.q0[:, 1])
+
+
+def test_to_pandas_without_pandas_says_how_to_install(serial, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pandas", None)  # makes `import pandas` fail
+    with pytest.raises(ImportError, match="pip install pandas"):
+        serial.to_pandas()
+
+
+# ---------------------------------------------------------------------------- backends
+def test_joblib_processes_equal_serial_bit_for_bit(ctrl, q0s, serial):
+    # one run per task: five tasks finish in any order and must come back in input order
+    par = pp.simulate_many(ctrl, q0s, n_jobs=2, chunk_size=1, keep_trajectories=True, **SHORT)
+    assert par.backend == "joblib" and par.workers == 2 and par.chunk_size == 1
+    _same_table(serial, par)
+    assert all(t is None or t.controller is ctrl for t in par.trajectories)
+
+
+@pytest.mark.slow
+def test_dask_cluster_equals_serial_bit_for_bit(ctrl, q0s, serial):
+    distributed = pytest.importorskip("dask.distributed", reason="pip install 'pidpbc_pin[dask]'")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        runs = pp.simulate_many(ctrl, q0s, backend=client, chunk_size=2,
+                                keep_trajectories=True, **SHORT)
+        assert runs.backend == "dask" and runs.workers == 2
+        _same_table(serial, runs)
+        # "dask": the current client; summary rows only
+        rows = pp.simulate_many(ctrl, q0s, backend="dask", **SHORT)
+        assert rows.trajectories is None
+        _same_table(serial, rows)  # the table part equals too
+
+
+def test_dask_without_a_client_is_a_clear_error(ctrl, q0s):
+    distributed = pytest.importorskip("dask.distributed", reason="pip install 'pidpbc_pin[dask]'")
+    try:
+        distributed.default_client()
+        pytest.skip("a Dask client is running in this process")
+    except ValueError:
+        pass
+    with pytest.raises(ConfigurationError, match="none is running"):
+        pp.simulate_many(ctrl, q0s, backend="dask", **SHORT)
+
+
+# ---------------------------------------------------------------------------- memory
+def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
+    def live() -> int:
+        gc.collect()
+        return sum(isinstance(o, pp.Trajectory) for o in gc.get_objects())
+
+    before = live()
+    runs = pp.simulate_many(ctrl, q0s, n_jobs=1, **SHORT)
+    assert live() == before
+    assert runs.trajectories is None and all(r.trajectory is None for r in runs)
+    # what a worker sends back: summary rows, a few hundred bytes each, no Trajectory
+    jobs = [(i, q0s[i], np.zeros(2), {}) for i in range(len(q0s))]
+    rows = batch_module._run_chunk(ctrl, {"t_final": 1.5, "n_out": 1001}, jobs, False,
+                                   {"band": 0.02})
+    assert not any(isinstance(x, pp.Trajectory) for row in rows for x in row)
+    assert len(pickle.dumps(rows)) < 600 * len(rows)
+    kept = batch_module._run_chunk(ctrl, {"t_final": 1.5, "n_out": 1001}, jobs[:1], True,
+                                   {"band": 0.02})
+    assert len(pickle.dumps(kept)) > 50 * len(pickle.dumps(rows[:1]))
+
+
+# ---------------------------------------------------------------------------- per-run inputs
+def test_per_run_options_and_broadcast_initial_state(ctrl):
+    q0 = np.array([0.2, -0.6])
+    runs = pp.simulate_many(
+        ctrl, q0, v0s=[0.0, 0.1], n_jobs=1, n_out=5,
+        options=[{"t_final": 1.0}, {"t_final": 2.0, "setpoints": [(1.0, [-0.3])]},
+                 {"t_final": 1.0, "rtol": -1.0}],
+    )
+    assert len(runs) == 3 and np.array_equal(runs.q0, np.tile(q0, (3, 1)))
+    assert np.array_equal(runs.v0, np.tile([0.0, 0.1], (3, 1)))
+    assert runs.t_end[0] == 1.0 and runs.t_end[1] == 2.0
+    direct = pp.simulate(ctrl, q0, v0=[0.0, 0.1], t_final=2.0, n_out=5, setpoints=[(1.0, [-0.3])])
+    assert np.array_equal(runs.final_error[1], direct.final_error())
+    # a bad option fails its own run only
+    assert runs.status[2] == "error" and "ConfigurationError: rtol" in runs.message[2]
+    assert runs.status[:2] == ("success", "success")
+
+
+def test_one_initial_state_and_nothing_else_is_one_run(ctrl):
+    runs = pp.simulate_many(ctrl, [0.2, -0.6], n_jobs=-1, **SHORT)
+    assert len(runs) == 1 and runs.backend == "serial"  # one run: no worker is started
+
+
+def _accepts(name: str) -> bool:
+    return name in inspect.signature(pp.simulate).parameters
+
+
+def test_seeds_are_spawned_independently():
+    assert batch_module._spawn_seeds(7, 3) == batch_module._spawn_seeds(7, 3)
+    assert len(set(batch_module._spawn_seeds(7, 100))) == 100
+    assert batch_module._spawn_seeds(7, 3) != batch_module._spawn_seeds(8, 3)
+
+
+@pytest.mark.skipif(_accepts("plant"), reason="simulate() accepts plant=")
+def test_plants_need_a_simulate_that_accepts_them(ctrl, robot):
+    with pytest.raises(ConfigurationError, match=r"plants= needs simulate\(plant=...\)"):
+        pp.simulate_many(ctrl, [0.2, -0.6], plants=[robot], n_jobs=1, **SHORT)
+
+
+# ---------------------------------------------------------------------------- bad arguments
+@pytest.mark.parametrize(
+    ("args", "kwargs", "match"),
+    [
+        (([[0.1, 0.2, 0.3]],), {}, r"q0s has shape \(1, 3\); expected \(N, 2\)"),
+        (([[0.1, np.nan]],), {}, r"q0s\[0\] has a non-finite entry at 'cart'"),
+        (([[0.1, 0.2]] * 3, [[0.0, 0.0]] * 2), {}, "q0s has 3, v0s has 2"),
+        (([[0.1, 0.2]] * 3,), {"options": [{}, {}]}, "q0s has 3, options has 2"),
+        (([0.1, 0.2],), {"options": [{"q0": [0, 0]}]}, r"options\[0\] cannot set 'q0'"),
+        (([0.1, 0.2],), {"options": [{"t_finale": 1.0}]}, r"options\[0\] has 't_finale'"),
+        (([0.1, 0.2],), {"options": [3.0]}, r"options\[0\] must be a dict"),
+        (([0.1, 0.2],), {"options": {"t_final": 1.0}}, "options must be a sequence"),
+        (([0.1, 0.2],), {"t_finale": 1.0}, "common keywords has 't_finale'"),
+        (([0.1, 0.2],), {"v0": [0.0, 0.0]}, "cannot set 'v0'"),
+        (([0.1, 0.2],), {"n_jobs": 0}, "n_jobs must be a nonzero integer"),
+        (([0.1, 0.2],), {"n_jobs": 1.5}, "n_jobs must be a nonzero integer"),
+        (([0.1, 0.2],), {"backend": "spark"}, "backend must be None or 'joblib'"),
+        (([0.1, 0.2],), {"chunk_size": 0}, "chunk_size must be an integer >= 1"),
+        (([0.1, 0.2],), {"settling": {"width": 1}}, r"settling has \['width'\]"),
+        (([0.1, 0.2],), {"settling": {"band": -1}}, "settling band must be finite and > 0"),
+    ],
+)
+def test_batch_argument_errors_raise_before_any_run(ctrl, args, kwargs, match):
+    kwargs, started = dict(kwargs), []
+    with pytest.raises(ConfigurationError, match=match):
+        pp.simulate_many(ctrl, *args, n_jobs=kwargs.pop("n_jobs", 1),
+                         progress=lambda t, tf: started.append(t), **kwargs, **SHORT)
+    assert started == []
+
+
+def test_plants_must_be_robots(ctrl):
+    if not _accepts("plant"):
+        pytest.skip("simulate() does not accept plant= yet")
+    with pytest.raises(ConfigurationError, match=r"plants\[1\] must be a pidpbc_pin.Robot"):
+        pp.simulate_many(ctrl, [0.2, -0.6], plants=[ctrl.robot, "robot"], n_jobs=1, **SHORT)
+
+
+def test_controller_without_robot_is_rejected():
+    with pytest.raises(ConfigurationError, match="ctrl must be a controller with a .robot"):
+        pp.simulate_many(object(), [0.2, -0.6])
+
+
+# ---------------------------------------------------------------------------- progress, docs
+def test_progress_bar(ctrl, q0s, capsys):
+    pytest.importorskip("tqdm")
+    pp.simulate_many(ctrl, q0s[:2], n_jobs=1, chunk_size=1, progress=True, **SHORT)
+    err = capsys.readouterr().err
+    assert "simulate_many" in err and "2/2" in err
+    pp.simulate_many(ctrl, q0s[:2], n_jobs=1, chunk_size=1, progress=None, **SHORT)
+    assert capsys.readouterr().err == ""  # not a terminal: no bar
+
+
+def test_default_chunking_gives_each_worker_about_four_tasks(ctrl):
+    runs = pp.simulate_many(ctrl, np.tile([0.2, -0.6], (9, 1)), n_jobs=1, t_final=0.2, n_out=2)
+    assert runs.chunk_size == 3  # ceil(9 / (4 x 1 worker))
+
+
+def test_docstring_example_runs():
+    result = doctest.testmod(batch_module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0, result
