@@ -28,7 +28,7 @@ import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -65,6 +65,8 @@ class RunSummary:
         peak_torque: :math:`\\max_k |\\tau_i(t_k)|` over the recorded samples (m,) [N]/[N m].
         t_end: last time reached [s]; nfev: vector-field evaluations.
         wall_time: wall-clock time of the whole ``simulate`` call [s] in its worker.
+        cpu_time: CPU time of that call [s] in its worker (``time.process_time``): the cost
+            of the run itself when other processes share the cores.
         trajectory: the :class:`~pidpbc_pin.Trajectory` when ``keep_trajectories=True``.
     """
 
@@ -80,6 +82,7 @@ class RunSummary:
     t_end: float
     nfev: int
     wall_time: float
+    cpu_time: float
     trajectory: Trajectory | None = None
 
     @property
@@ -110,7 +113,8 @@ class BatchResult:
         q0, v0: initial states (N, n).
         final_error: (N, n); error_norm: (N,); settling_time: (N,) [s].
         peak_torque: (N, m) [N]/[N m], over the recorded samples.
-        t_end: (N,) [s]; nfev: (N,) int; wall_time: (N,) [s] per run in its worker.
+        t_end: (N,) [s]; nfev: (N,) int; wall_time, cpu_time: (N,) [s] per run in its
+            worker.
         trajectories: a tuple of N :class:`~pidpbc_pin.Trajectory` (``None`` for a run that
             raised) when ``keep_trajectories=True``, else ``None``.
         coordinate_names, actuated_names: column labels of q and tau.
@@ -132,6 +136,7 @@ class BatchResult:
     t_end: np.ndarray
     nfev: np.ndarray
     wall_time: np.ndarray
+    cpu_time: np.ndarray
     trajectories: tuple[Trajectory | None, ...] | None = None
     coordinate_names: tuple[str, ...] = ()
     actuated_names: tuple[str, ...] = ()
@@ -141,7 +146,7 @@ class BatchResult:
     chunk_size: int = 1
     elapsed: float = float("nan")
     _COLUMNS = ("q0", "v0", "final_error", "error_norm", "settling_time", "peak_torque",
-                "t_end", "nfev", "wall_time")
+                "t_end", "nfev", "wall_time", "cpu_time")
 
     # ------------------------------------------------------------------ table protocol
     def __len__(self) -> int:
@@ -204,6 +209,7 @@ class BatchResult:
             t_end=float(self.t_end[i]),
             nfev=int(self.nfev[i]),
             wall_time=float(self.wall_time[i]),
+            cpu_time=float(self.cpu_time[i]),
             trajectory=None if self.trajectories is None else self.trajectories[i],
         )
 
@@ -228,7 +234,7 @@ class BatchResult:
 
         Columns: ``status``, ``message``, ``q0[joint]``, ``v0[joint]``, ``error[joint]``,
         ``error_norm``, ``settling_time``, ``peak_tau[joint]``, ``t_end``, ``nfev``,
-        ``wall_time``.
+        ``wall_time``, ``cpu_time``.
 
         Raises:
             ImportError: pandas is not installed (the message says how to install it).
@@ -254,6 +260,7 @@ class BatchResult:
         cols["t_end"] = self.t_end
         cols["nfev"] = self.nfev
         cols["wall_time"] = self.wall_time
+        cols["cpu_time"] = self.cpu_time
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="run"))
 
     # ------------------------------------------------------------------ display
@@ -264,6 +271,9 @@ class BatchResult:
                 ("backend", f"{self.backend}, {self.workers} worker(s), {self.chunk_size} run(s) "
                             f"per task"),
                 ("elapsed", f"{self.elapsed:.3g} s ({self.runs_per_second:.3g} runs/s)")]
+        if len(self):
+            wall, cpu = np.median(self.wall_time) * 1e3, np.median(self.cpu_time) * 1e3
+            rows.append(("cost per run (median)", f"wall {wall:.3g} ms, CPU {cpu:.3g} ms"))
         if np.any(ok):
             e, ts = self.error_norm[ok], self.settling_time[ok]
             rows.append(("|final error| (success)",
@@ -319,15 +329,31 @@ class BatchResult:
 
 
 # ---------------------------------------------------------------------------- the workers
-def _summarise(traj: Trajectory, settling: Mapping[str, Any]) -> tuple[Any, ...]:
-    """(status, message, final error, error norm, settling time, peak |tau|, t_end, nfev)."""
+class _Row(NamedTuple):
+    """What a worker sends back for one run (a few hundred bytes without the trajectory)."""
+
+    index: int
+    status: str
+    message: str
+    final_error: np.ndarray
+    error_norm: float
+    settling_time: float
+    peak_torque: np.ndarray
+    t_end: float
+    nfev: int
+    wall_time: float = float("nan")
+    cpu_time: float = float("nan")
+    trajectory: Trajectory | None = None
+
+
+def _summarise(index: int, traj: Trajectory, settling: Mapping[str, Any]) -> _Row:
     err = np.asarray(traj.final_error(), dtype=float)
     tau = np.abs(np.asarray(traj.tau, dtype=float))
     finite = np.isfinite(tau)
     peak = np.where(finite.any(axis=0), np.where(finite, tau, -np.inf).max(axis=0), np.nan)
     ts = traj.settling_time(**settling) if traj.success else float("nan")
-    return (traj.status, traj.message, err, float(np.linalg.norm(err)), float(ts), peak,
-            traj.t_end, int(traj.nfev))
+    return _Row(index, traj.status, traj.message, err, float(np.linalg.norm(err)), float(ts),
+                peak, traj.t_end, int(traj.nfev))
 
 
 def _run_chunk(
@@ -336,29 +362,28 @@ def _run_chunk(
     jobs: Sequence[tuple[int, np.ndarray, np.ndarray, Mapping[str, Any]]],
     keep: bool,
     settling: Mapping[str, Any],
-) -> list[tuple[Any, ...]]:
+) -> list[_Row]:
     """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
 
-    A row is ``(index, status, message, final error, error norm, settling time, peak
-    |tau|, t_end, nfev, wall time, trajectory or None)``; the trajectory is kept only when
-    ``keep``, and then without its controller (the caller has it) so that no copy of the
-    robot travels back.
+    The trajectory is kept only when ``keep``, and then without its controller (the caller
+    has it) so that no copy of the robot travels back.
     """
     n, m = ctrl.robot.n, ctrl.robot.m
     rows = []
     for index, q0, v0, extra in jobs:
-        wall0 = time.perf_counter()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        traj = None
         try:
             traj = simulate(ctrl, q0, v0=v0, **{**common, **extra})
-            summary = _summarise(traj, settling)
+            row = _summarise(index, traj, settling)
         except Exception as exc:  # one bad run must not stop the batch: it is its row's status
-            traj = None
-            summary = ("error", f"{type(exc).__name__}: {exc}", np.full(n, np.nan), np.nan,
-                       np.nan, np.full(m, np.nan), np.nan, 0)
-        wall = time.perf_counter() - wall0
+            row = _Row(index, "error", f"{type(exc).__name__}: {exc}", np.full(n, np.nan),
+                       np.nan, np.nan, np.full(m, np.nan), np.nan, 0)
+        cost = {"wall_time": time.perf_counter() - wall0, "cpu_time": time.process_time() - cpu0}
         if traj is not None and keep:
             traj.controller = None
-        rows.append((index, *summary, wall, traj if keep else None))
+            cost["trajectory"] = traj
+        rows.append(row._replace(**cost))
     return rows
 
 
@@ -569,7 +594,7 @@ def _collect(results: Iterable[list[tuple[Any, ...]]], bar: Any) -> list[tuple[A
     finally:
         if bar is not None:
             bar.close()
-    rows.sort(key=lambda r: r[0])
+    rows.sort(key=lambda r: r.index)
     return rows
 
 
@@ -758,23 +783,27 @@ def _table(ctrl: Any, plan: _Plan, rows: list, keep: bool, kind: str, workers: i
     robot = ctrl.robot
     trajs = None
     if keep:
-        trajs = tuple(r[10] for r in rows)
+        trajs = tuple(r.trajectory for r in rows)
         for t in trajs:  # workers send trajectories without their controller: ctrl is it
             if t is not None and t.controller is None:
                 t.controller = ctrl
-    n_act = robot.m
+
+    def col(name: str, dtype: Any = float) -> np.ndarray:
+        return np.array([getattr(r, name) for r in rows], dtype=dtype)
+
     return BatchResult(
-        status=tuple(str(r[1]) for r in rows),
-        message=tuple(str(r[2]) for r in rows),
+        status=tuple(str(r.status) for r in rows),
+        message=tuple(str(r.message) for r in rows),
         q0=plan.q0s,
         v0=plan.v0s,
-        final_error=np.array([r[3] for r in rows], dtype=float).reshape(plan.N, robot.n),
-        error_norm=np.array([r[4] for r in rows], dtype=float),
-        settling_time=np.array([r[5] for r in rows], dtype=float),
-        peak_torque=np.array([r[6] for r in rows], dtype=float).reshape(plan.N, n_act),
-        t_end=np.array([r[7] for r in rows], dtype=float),
-        nfev=np.array([r[8] for r in rows], dtype=np.int64),
-        wall_time=np.array([r[9] for r in rows], dtype=float),
+        final_error=col("final_error").reshape(plan.N, robot.n),
+        error_norm=col("error_norm"),
+        settling_time=col("settling_time"),
+        peak_torque=col("peak_torque").reshape(plan.N, robot.m),
+        t_end=col("t_end"),
+        nfev=col("nfev", np.int64),
+        wall_time=col("wall_time"),
+        cpu_time=col("cpu_time"),
         trajectories=trajs,
         coordinate_names=tuple(robot.coordinate_names),
         actuated_names=tuple(getattr(robot, "actuated_joints", ())),
