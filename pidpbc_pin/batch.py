@@ -32,13 +32,13 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .errors import ConfigurationError, SimulationError
+from .errors import ConfigurationError, PidPbcError, SimulationError
 from .robot import Robot
-from .simulate import STATUSES, Trajectory, simulate
+from .simulation import STATUSES, Trajectory, simulate
 
 __all__ = ["BATCH_STATUSES", "BatchResult", "RunSummary", "simulate_many"]
 
-#: Possible values of a run's status: those of :data:`pidpbc_pin.simulate.STATUSES`, and
+#: Possible values of a run's status: those of :data:`pidpbc_pin.simulation.STATUSES`, and
 #: ``"error"`` for a run that raised before or while running (its message says why).
 BATCH_STATUSES = (*STATUSES, "error")
 
@@ -365,8 +365,8 @@ def _run_chunk(
 ) -> list[_Row]:
     """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
 
-    The trajectory is kept only when ``keep``, and then without its controller (the caller
-    has it) so that no copy of the robot travels back.
+    The trajectory is kept only when ``keep``, and then without its controller when that is
+    ``ctrl`` (the caller has it), so that no copy of the robot travels back.
     """
     n, m = ctrl.robot.n, ctrl.robot.m
     rows = []
@@ -381,7 +381,8 @@ def _run_chunk(
                        np.nan, np.nan, np.full(m, np.nan), np.nan, 0)
         cost = {"wall_time": time.perf_counter() - wall0, "cpu_time": time.process_time() - cpu0}
         if traj is not None and keep:
-            traj.controller = None
+            if traj.controller is ctrl:  # the caller has it: no copy of the robot travels back
+                traj.controller = None
             cost["trajectory"] = traj
         rows.append(row._replace(**cost))
     return rows
@@ -566,6 +567,45 @@ def _check_settling_values(settling: Mapping[str, Any]) -> None:
         )
 
 
+def _simulate_defaults() -> dict[str, Any]:
+    """simulate()'s arguments after (ctrl, q0, v0), with their defaults."""
+    params = inspect.signature(simulate).parameters.values()
+    return {p.name: p.default for p in params
+            if p.name not in _RESERVED and p.default is not inspect.Parameter.empty}
+
+
+def _validate_run(ctrl: Any, plan: _Plan, i: int, extra: Mapping[str, Any]) -> None:
+    """simulate()'s own validation of run i's arguments (nothing is integrated)."""
+    from .simulation.options import make_options
+
+    kw = {**_simulate_defaults(), **plan.common, **extra}
+    t_final, setpoints = kw.pop("t_final"), kw.pop("setpoints")
+    make_options(ctrl, plan.q0s[i], plan.v0s[i], t_final, setpoints, kw)
+
+
+def _validate_common(ctrl: Any, plan: _Plan) -> None:
+    """Raise, before any run starts, what is wrong for every run.
+
+    The common keywords are validated once by simulate()'s own checks, at the first run's
+    initial state. Only when that fails and the runs have keywords of their own (which may
+    make the combination valid, e.g. a per-run ``control_period`` with a common
+    ``measurement_noise``) is every run checked, and the batch goes ahead if one is valid:
+    the others then fail into their own rows.
+    """
+    try:
+        _validate_run(ctrl, plan, 0, {})
+    except PidPbcError as first:
+        if not any(plan.extras):
+            raise
+        for i, extra in enumerate(plan.extras):
+            try:
+                _validate_run(ctrl, plan, i, extra)
+            except PidPbcError:
+                continue
+            return
+        raise first
+
+
 # ---------------------------------------------------------------------------- backends
 def _chunks(plan: _Plan, size: int) -> list[list[tuple[int, np.ndarray, np.ndarray, dict]]]:
     jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
@@ -741,8 +781,11 @@ def simulate_many(
     Raises:
         ConfigurationError: shapes, sizes or types of the batch arguments, unknown
             keywords, a bad ``n_jobs``, ``backend``, ``chunk_size`` or ``settling``, Dask
-            asked for but not installed or not running (raised before any run starts).
-        SimulationError: the Dask cluster failed (not a run: runs fail into their rows).
+            asked for but not installed or not running, a common keyword that
+            :func:`~pidpbc_pin.simulate` rejects for every run (all raised before any run
+            starts).
+        SimulationError: a common set point that cannot be assigned (before any run), or
+            the Dask cluster failed (not a run: runs fail into their rows).
 
     Example:
         >>> import numpy as np, pidpbc_pin as pp
@@ -757,6 +800,7 @@ def simulate_many(
     plan = _plan(ctrl, q0s, v0s, {"plants": plants, "disturbances": disturbances,
                                    "seeds": seeds}, options, dict(kwargs), settling)
     kind, client, workers = _backend(backend, n_jobs, plan.N)
+    _validate_common(ctrl, plan)
     if chunk_size is None:
         size = max(1, math.ceil(plan.N / (_TASKS_PER_WORKER * workers)))
     elif isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool) \

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import doctest
 import gc
-import inspect
 import math
 import pickle
 import sys
@@ -257,20 +256,45 @@ def test_one_initial_state_and_nothing_else_is_one_run(ctrl):
     assert len(runs) == 1 and runs.backend == "serial"  # one run: no worker is started
 
 
-def _accepts(name: str) -> bool:
-    return name in inspect.signature(pp.simulate).parameters
-
-
 def test_seeds_are_spawned_independently():
     assert batch_module._spawn_seeds(7, 3) == batch_module._spawn_seeds(7, 3)
     assert len(set(batch_module._spawn_seeds(7, 100))) == 100
     assert batch_module._spawn_seeds(7, 3) != batch_module._spawn_seeds(8, 3)
 
 
-@pytest.mark.skipif(_accepts("plant"), reason="simulate() accepts plant=")
-def test_plants_need_a_simulate_that_accepts_them(ctrl, robot):
-    with pytest.raises(ConfigurationError, match=r"plants= needs simulate\(plant=...\)"):
-        pp.simulate_many(ctrl, [0.2, -0.6], plants=[robot], n_jobs=1, **SHORT)
+@pytest.fixture(scope="module")
+def heavy():
+    """The same joints with a heavier pendulum: a plant that is not the model."""
+    return pp.load_model("cart_pendulum_incline", pendulum_mass=0.35)
+
+
+def test_per_run_plants_disturbances_and_seeds_equal_direct_runs(ctrl, robot, heavy):
+    """Each run's variation reaches its own simulate call, also in worker processes."""
+    q0 = np.array([0.2, -0.6])
+    common = {"t_final": 1.0, "n_out": 5, "control_period": 0.01,
+              "measurement_noise": (1e-3, 1e-2)}
+    plants = [robot, heavy, heavy, robot]
+    disturbances = [None, None, [0.2], [-0.1]]
+    runs = pp.simulate_many(ctrl, q0, plants=plants, disturbances=disturbances, seeds=11,
+                            n_jobs=2, chunk_size=1, keep_trajectories=True, **common)
+    seeds = batch_module._spawn_seeds(11, 4)
+    for i in range(4):
+        direct = pp.simulate(ctrl, q0, plant=plants[i], disturbance=disturbances[i],
+                             seed=seeds[i], **common)
+        assert _same_trajectory(runs.trajectories[i], direct), i
+        assert runs.trajectories[i].plant_name == plants[i].name
+    finals = {tuple(e) for e in runs.final_error}
+    assert len(finals) == 4  # plant, disturbance and noise seed each change the run
+
+
+def test_common_and_per_run_keywords_combine_before_validation(ctrl):
+    """Noise needs a control period: given per run, it makes the common noise valid; the run
+    without one fails into its row."""
+    runs = pp.simulate_many(ctrl, [0.2, -0.6], n_jobs=1, t_final=0.5, n_out=3, seed=1,
+                            measurement_noise=1e-3,
+                            options=[{"control_period": 0.01}, {}])
+    assert runs.status[0] == "success"
+    assert runs.status[1] == "error" and "ConfigurationError" in runs.message[1]
 
 
 # ---------------------------------------------------------------------------- bad arguments
@@ -303,9 +327,24 @@ def test_batch_argument_errors_raise_before_any_run(ctrl, args, kwargs, match):
     assert started == []
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"t_final": -1.0}, "t_final"),
+        ({"t_final": 1.0, "measurement_noise": 1e-3}, "noise"),
+        ({"t_final": 1.0, "setpoints": [(0.5, [0.3, -0.3])]}, "cannot be assigned"),
+        ({"t_final": 1.0, "plant": pp.load_model("cart_pole")}, "joint"),
+    ],
+)
+def test_common_keywords_simulate_rejects_raise_before_any_run(ctrl, kwargs, match):
+    started = []
+    with pytest.raises(pp.PidPbcError, match=match):
+        pp.simulate_many(ctrl, [[0.2, -0.6], [0.1, 0.3]], n_jobs=1,
+                         progress=lambda t, tf: started.append(t), **kwargs)
+    assert started == []
+
+
 def test_plants_must_be_robots(ctrl):
-    if not _accepts("plant"):
-        pytest.skip("simulate() does not accept plant= yet")
     with pytest.raises(ConfigurationError, match=r"plants\[1\] must be a pidpbc_pin.Robot"):
         pp.simulate_many(ctrl, [0.2, -0.6], plants=[ctrl.robot, "robot"], n_jobs=1, **SHORT)
 
