@@ -45,7 +45,8 @@ BATCH_STATUSES = (*STATUSES, "error")
 # Per-run arguments of simulate_many -> the simulate() keyword each one feeds.
 _PER_RUN = {"plants": "plant", "disturbances": "disturbance", "seeds": "seed"}
 _RESERVED = ("ctrl", "q0", "v0")
-_TASKS_PER_WORKER = 4  # default chunking: about this many tasks per worker
+_TASKS_PER_WORKER = 4  # default chunking: at least about this many tasks per worker ...
+_MAX_CHUNK = 64  # ... and at most this many runs per task (progress, load balance)
 
 
 # ---------------------------------------------------------------------------- result rows
@@ -419,8 +420,8 @@ def _per_run_list(value: Any, what: str) -> list[Any]:
 
 def _batch_size(sizes: Mapping[str, int]) -> int:
     """The common number of runs N of the per-run arguments (1 when none fixes it)."""
-    fixed = {k: v for k, v in sizes.items() if v != 1 or k in ("plants", "disturbances",
-                                                               "seeds", "options")}
+    # a single state (q0s or v0s with one row) goes to every run; a per-run list fixes N
+    fixed = {k: v for k, v in sizes.items() if k not in ("q0s", "v0s") or v != 1}
     distinct = sorted(set(fixed.values()))
     if len(distinct) > 1:
         given = ", ".join(f"{k} has {v}" for k, v in fixed.items())
@@ -456,6 +457,8 @@ def _simulate_keywords() -> set[str] | None:
 
 def _spawn_seeds(seed: int, N: int) -> list[int]:
     """N independent seeds derived from one (NumPy's SeedSequence spawning)."""
+    if seed < 0:
+        raise ConfigurationError(f"seeds must be an integer >= 0 or one per run, got {seed!r}")
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(N)]
 
 
@@ -507,37 +510,45 @@ def _plan(ctrl: Any, q0s: Any, v0s: Any, per_run: Mapping[str, Any], options: An
         lists["options"] = _per_run_list(options, "options")
     sizes = {"q0s": q.shape[0], "v0s": v.shape[0], **{k: len(x) for k, x in lists.items()}}
     N = _batch_size(sizes)
-    extras: list[dict[str, Any]] = [{} for _ in range(N)]
-    for arg, values in lists.items():
-        for i, val in enumerate(values):
-            if arg == "options":
-                if not isinstance(val, Mapping):
-                    raise ConfigurationError(
-                        f"options[{i}] must be a dict of simulate() keywords, got "
-                        f"{type(val).__name__}"
-                    )
-                _check_keywords(val, f"options[{i}]", accepted)
-                clash = set(val) & (set(extras[i]) | {_PER_RUN[a] for a in lists if a in _PER_RUN})
-                if clash:
-                    raise ConfigurationError(
-                        f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
-                    )
-                extras[i].update(val)
-            else:
-                if arg == "plants" and not isinstance(val, Robot):
-                    raise ConfigurationError(
-                        f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
-                    )
-                extras[i][_PER_RUN[arg]] = val
+    given = {_PER_RUN[a] for a, val in per_run.items() if val is not None}
+    extras = _extras(lists, N, given, accepted)
     seeds = per_run.get("seeds")
     if isinstance(seeds, (int, np.integer)):
-        for i, s in enumerate(_spawn_seeds(int(seeds), N)):
-            extras[i]["seed"] = s
+        for i, seed in enumerate(_spawn_seeds(int(seeds), N)):
+            extras[i]["seed"] = seed
     settling = {"band": 0.02} if settling is None else dict(settling)
     _check_settling(settling)
     _check_settling_values(settling)
     return _Plan(np.broadcast_to(q, (N, n)).copy(), np.broadcast_to(v, (N, n)).copy(), extras,
                  common, settling)
+
+
+def _extras(lists: Mapping[str, list[Any]], N: int, given: set[str],
+            accepted: set[str] | None) -> list[dict[str, Any]]:
+    """Each run's own simulate() keywords, from the per-run lists (all of length N)."""
+    extras: list[dict[str, Any]] = [{} for _ in range(N)]
+    for arg, values in lists.items():
+        for i, val in enumerate(values):
+            if arg != "options":
+                if arg == "plants" and not isinstance(val, Robot):
+                    raise ConfigurationError(
+                        f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
+                    )
+                extras[i][_PER_RUN[arg]] = val
+                continue
+            if not isinstance(val, Mapping):
+                raise ConfigurationError(
+                    f"options[{i}] must be a dict of simulate() keywords, got "
+                    f"{type(val).__name__}"
+                )
+            _check_keywords(val, f"options[{i}]", accepted)
+            clash = set(val) & given
+            if clash:
+                raise ConfigurationError(
+                    f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
+                )
+            extras[i].update(val)
+    return extras
 
 
 def _check_settling(settling: Mapping[str, Any]) -> None:
@@ -711,6 +722,16 @@ def _backend(backend: Any, n_jobs: Any, N: int) -> tuple[str, Any, int]:
     return ("serial", None, 1) if workers == 1 else ("joblib", None, workers)
 
 
+def _chunk_size(chunk_size: Any, N: int, workers: int) -> int:
+    """Runs per task: ``chunk_size``, or N / (4 x workers) rounded up, within [1, 64]."""
+    if chunk_size is None:
+        return min(_MAX_CHUNK, max(1, math.ceil(N / (_TASKS_PER_WORKER * workers))))
+    if isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool) \
+            and chunk_size >= 1:
+        return int(chunk_size)
+    raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+
+
 # ---------------------------------------------------------------------------- entry point
 def simulate_many(
     ctrl: Any,
@@ -762,8 +783,9 @@ def simulate_many(
             process (no worker). Not used with a Dask backend (the cluster's threads are).
         backend: ``None`` or ``"joblib"``: local processes (joblib's loky); ``"dask"``: the
             current ``dask.distributed`` Client; or a ``dask.distributed.Client``.
-        chunk_size: runs per task; default about N / (4 x workers), so that each worker gets
-            about 4 tasks (per-task overhead amortised, load still balanced).
+        chunk_size: runs per task; default N / (4 x workers) rounded up, at most 64: each
+            worker gets at least about 4 tasks (load balanced, progress seen) and the
+            per-task cost (sending the controller, starting the task) is shared by many runs.
         keep_trajectories: also return every :class:`~pidpbc_pin.Trajectory` (memory grows
             with N x samples); by default workers return only the summary rows.
         progress: a tqdm progress bar: True, False, or None (shown when stderr is a terminal
@@ -801,13 +823,7 @@ def simulate_many(
                                    "seeds": seeds}, options, dict(kwargs), settling)
     kind, client, workers = _backend(backend, n_jobs, plan.N)
     _validate_common(ctrl, plan)
-    if chunk_size is None:
-        size = max(1, math.ceil(plan.N / (_TASKS_PER_WORKER * workers)))
-    elif isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool) \
-            and chunk_size >= 1:
-        size = int(chunk_size)
-    else:
-        raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    size = _chunk_size(chunk_size, plan.N, workers)
     chunks = _chunks(plan, size)
     bar = _progress_bar(progress, plan.N, len(chunks))
     keep = bool(keep_trajectories)

@@ -212,6 +212,33 @@ def test_dask_without_a_client_is_a_clear_error(ctrl, q0s):
         pp.simulate_many(ctrl, q0s, backend="dask", **SHORT)
 
 
+class CartPD:
+    """A user's own controller (the engine's protocol only): PD on the cart, gravity along
+    the slope compensated; the pendulum is left to itself."""
+
+    state_size = 0
+
+    def __init__(self, robot, kp=20.0, kd=8.0):
+        self.robot, self.kp, self.kd = robot, kp, kd
+        self.q_star = np.zeros(robot.n)
+
+    def initial_state(self, q0, v0):
+        return np.zeros(0)
+
+    def control(self, q, v, xi):
+        s = self.robot.s
+        g = self.robot.potential_gradient(q)[s:]
+        return g - self.kp * (q[s:] - self.q_star[s:]) - self.kd * v[s:], np.zeros(0)
+
+
+def test_a_users_controller_runs_in_workers_as_in_serial(robot, q0s):
+    pd = CartPD(robot)
+    serial = pp.simulate_many(pd, q0s[:4], n_jobs=1, keep_trajectories=True, **SHORT)
+    par = pp.simulate_many(pd, q0s[:4], n_jobs=2, keep_trajectories=True, **SHORT)
+    assert serial.status == ("success",) * 4
+    _same_table(serial, par)
+
+
 # ---------------------------------------------------------------------------- memory
 def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
     def live() -> int:
@@ -311,6 +338,9 @@ def test_common_and_per_run_keywords_combine_before_validation(ctrl):
         (([0.1, 0.2],), {"options": {"t_final": 1.0}}, "options must be a sequence"),
         (([0.1, 0.2],), {"t_finale": 1.0}, "common keywords has 't_finale'"),
         (([0.1, 0.2],), {"v0": [0.0, 0.0]}, "cannot set 'v0'"),
+        (([0.1, 0.2],), {"seeds": -1}, "seeds must be an integer >= 0"),
+        (([0.1, 0.2],), {"seeds": 1, "options": [{"seed": 3}]}, r"options\[0\] sets \['seed'\]"),
+        (([0.1, 0.2],), {"plants": [None]}, r"plants\[0\] must be a pidpbc_pin.Robot"),
         (([0.1, 0.2],), {"n_jobs": 0}, "n_jobs must be a nonzero integer"),
         (([0.1, 0.2],), {"n_jobs": 1.5}, "n_jobs must be a nonzero integer"),
         (([0.1, 0.2],), {"backend": "spark"}, "backend must be None or 'joblib'"),
@@ -367,6 +397,9 @@ def test_progress_bar(ctrl, q0s, capsys):
 def test_default_chunking_gives_each_worker_about_four_tasks(ctrl):
     runs = pp.simulate_many(ctrl, np.tile([0.2, -0.6], (9, 1)), n_jobs=1, t_final=0.2, n_out=2)
     assert runs.chunk_size == 3  # ceil(9 / (4 x 1 worker))
+    size = batch_module._chunk_size
+    assert size(None, 400, 2) == 50 and size(None, 10_000, 2) == 64 and size(None, 3, 2) == 1
+    assert size(7, 400, 2) == 7
 
 
 def test_docstring_example_runs():
