@@ -15,10 +15,11 @@ Each parallel backend is warmed up first with a small batch (it starts the worke
 processes, imports the package and loads the compiled kernels in each); that start-up is
 reported on its own. The script prints runs per second, the speed-up over serial, and the
 projected wall time of 10^4 runs (start-up + 10^4 / rate). On a machine shared with other
-work the wall-clock rates understate what the cores can do, so it also prints the load
-average and the CPU time of a run, and the CPU-bound projection (10^4 x CPU time per run /
-workers). It checks that every backend returned the same table as the serial run, bit for
-bit.
+work the wall-clock rates say more about the other work than about the batch, so it also
+prints the load average, the cores the batch actually got (CPU seconds over wall seconds)
+and the projection on idle cores: start-up + 10^4 x (CPU time of a run in its worker /
+workers + the caller's CPU time per run: pickling, scheduling, the Dask scheduler). It
+checks that every backend returned the same table as the serial run, bit for bit.
 
 Usage::
 
@@ -64,13 +65,20 @@ def measure(label: str, run: Callable[..., pp.BatchResult], q0s: np.ndarray,
         t0 = time.perf_counter()
         run(warm)
         start = time.perf_counter() - t0
+    cpu0 = time.process_time()
     res = run(q0s)
+    parent_cpu = time.process_time() - cpu0
     rate = res.runs_per_second
+    worker_cpu = float(np.sum(res.cpu_time)) if res.backend != "serial" else 0.0
+    # on idle cores: the workers share the runs' CPU time, the parent adds its own
+    idle = (worker_cpu / res.workers + parent_cpu) / len(res)
     row = {"label": label, "result": res, "rate": rate, "startup": start,
-           "projected": start + PROJECTED_RUNS / rate,
+           "projected": start + PROJECTED_RUNS / rate, "idle": start + PROJECTED_RUNS * idle,
+           "cores": (worker_cpu + parent_cpu) / res.elapsed,
            "same": True if reference is None else same(reference, res)}
     print(f"  {label:<34} {res.elapsed:8.2f} s  {rate:8.1f} runs/s  start-up {start:5.2f} s  "
-          f"chunk {res.chunk_size:3d}  equal to serial: {row['same']}", flush=True)
+          f"chunk {res.chunk_size:3d}  cores used {row['cores']:.2f}  equal to serial: "
+          f"{row['same']}", flush=True)
     return row
 
 
@@ -111,13 +119,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"\noutcomes: {ref.counts()}; a serial run: {1e3 * np.mean(ref.wall_time):.1f} ms "
           f"wall, {1e3 * cpu:.1f} ms CPU, {np.mean(ref.nfev):.0f} vector-field evaluations "
           f"(mean); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
-    print(f"CPU-bound projection of 10^4 runs on {a.workers} idle cores: "
-          f"{PROJECTED_RUNS * cpu / a.workers / 60:.2f} min "
-          f"({PROJECTED_RUNS * cpu / 60:.2f} min on one)")
-    print(f"{'backend':<36} {'runs/s':>8} {'x serial':>9} {'10^4 runs':>11}")
+    print(f"{'backend':<36} {'runs/s':>8} {'x serial':>9} {'10^4 runs':>11} "
+          f"{'idle cores':>12} {'CPU/run':>9}")
     for r in rows:
+        res = r["result"]
         print(f"{r['label']:<36} {r['rate']:8.1f} {r['rate'] / serial:9.2f} "
-              f"{r['projected'] / 60:9.2f} min")
+              f"{r['projected'] / 60:7.2f} min {r['idle'] / 60:8.2f} min "
+              f"{1e3 * np.mean(res.cpu_time):6.1f} ms")
+    print("(10^4 runs: start-up + 10^4 / measured rate; idle cores: start-up + 10^4 x (CPU "
+          "time of a run in its worker / workers + the caller's CPU time per run), the wall "
+          "time on cores no other work shares)")
     ok = all(r["same"] for r in rows)
     print("every backend equal to serial bit for bit:", ok)
     return 0 if ok else 1
