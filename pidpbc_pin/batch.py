@@ -24,6 +24,7 @@ import html
 import inspect
 import math
 import os
+import pickle
 import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
@@ -389,6 +390,17 @@ def _run_chunk(
     return rows
 
 
+def _run_chunk_private(ctrl: Any, *args: Any) -> list[_Row]:
+    """:func:`_run_chunk` on the task's own copy of ``ctrl``.
+
+    A Dask worker keeps one copy of the scattered controller and may run several tasks at
+    once in threads; a ``Robot`` reuses one ``pin.Data`` and is not thread-safe, so each
+    task works on its own copy (a pickle round trip, exact; about a millisecond a task).
+    """
+    return _run_chunk(pickle.loads(pickle.dumps(ctrl, protocol=pickle.HIGHEST_PROTOCOL)),
+                      *args)
+
+
 # ---------------------------------------------------------------------------- validation
 def _vectors(x: Any, what: str, n: int, names: Sequence[str]) -> np.ndarray:
     """(n,) or (N, n) finite float64 -> (1 or N, n)."""
@@ -668,7 +680,7 @@ def _run_dask(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any, client
 
     # The controller (robot included) goes to every worker once, not with every task.
     remote = client.scatter(ctrl, broadcast=True, hash=False)
-    futures = [client.submit(_run_chunk, remote, plan.common, c, keep, plan.settling,
+    futures = [client.submit(_run_chunk_private, remote, plan.common, c, keep, plan.settling,
                              pure=False) for c in chunks]
     try:
         return _collect((f.result() for f in as_completed(futures)), bar)

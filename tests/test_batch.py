@@ -11,6 +11,7 @@ import gc
 import math
 import pickle
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -77,6 +78,25 @@ def _same_table(a, b) -> None:
         for i, (ta, tb) in enumerate(zip(a.trajectories, b.trajectories, strict=True)):
             assert (ta is None) == (tb is None), i
             assert ta is None or _same_trajectory(ta, tb), f"run {i} differs"
+
+
+class CartPD:
+    """A user's own controller (the engine's protocol only): PD on the cart, gravity along
+    the slope compensated; the pendulum is left to itself."""
+
+    state_size = 0
+
+    def __init__(self, robot, kp=20.0, kd=8.0):
+        self.robot, self.kp, self.kd = robot, kp, kd
+        self.q_star = np.zeros(robot.n)
+
+    def initial_state(self, q0, v0):
+        return np.zeros(0)
+
+    def control(self, q, v, xi):
+        s = self.robot.s
+        g = self.robot.potential_gradient(q)[s:]
+        return g - self.kp * (q[s:] - self.q_star[s:]) - self.kd * v[s:], np.zeros(0)
 
 
 # ---------------------------------------------------------------------------- pickling
@@ -201,6 +221,35 @@ def test_dask_cluster_equals_serial_bit_for_bit(ctrl, q0s, serial):
         _same_table(serial, rows)  # the table part equals too
 
 
+class SharedBufferPD(CartPD):
+    """CartPD that parks the measured state in the object between two steps, releasing the
+    GIL in between: two threads sharing one instance would corrupt each other's torques (as
+    they would share a Robot's pin.Data)."""
+
+    def __init__(self, robot):
+        super().__init__(robot)
+        self.buffer = np.zeros(2 * robot.n)
+
+    def control(self, q, v, xi):
+        n = self.robot.n
+        self.buffer[:n], self.buffer[n:] = q, v
+        time.sleep(0)  # let another thread run here
+        return super().control(self.buffer[:n].copy(), self.buffer[n:].copy(), xi)
+
+
+@pytest.mark.slow
+def test_dask_threads_in_one_worker_do_not_share_a_controller(robot, q0s):
+    distributed = pytest.importorskip("dask.distributed", reason="pip install 'pidpbc_pin[dask]'")
+    pd = SharedBufferPD(robot)
+    kw = {"t_final": 0.3, "n_out": 3}
+    serial = pp.simulate_many(pd, q0s[[0, 3, 4, 0, 3, 4]], n_jobs=1, **kw)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        runs = pp.simulate_many(pd, q0s[[0, 3, 4, 0, 3, 4]], backend=client, chunk_size=1, **kw)
+    _same_table(serial, runs)
+
+
 def test_dask_without_a_client_is_a_clear_error(ctrl, q0s):
     distributed = pytest.importorskip("dask.distributed", reason="pip install 'pidpbc_pin[dask]'")
     try:
@@ -210,25 +259,6 @@ def test_dask_without_a_client_is_a_clear_error(ctrl, q0s):
         pass
     with pytest.raises(ConfigurationError, match="none is running"):
         pp.simulate_many(ctrl, q0s, backend="dask", **SHORT)
-
-
-class CartPD:
-    """A user's own controller (the engine's protocol only): PD on the cart, gravity along
-    the slope compensated; the pendulum is left to itself."""
-
-    state_size = 0
-
-    def __init__(self, robot, kp=20.0, kd=8.0):
-        self.robot, self.kp, self.kd = robot, kp, kd
-        self.q_star = np.zeros(robot.n)
-
-    def initial_state(self, q0, v0):
-        return np.zeros(0)
-
-    def control(self, q, v, xi):
-        s = self.robot.s
-        g = self.robot.potential_gradient(q)[s:]
-        return g - self.kp * (q[s:] - self.q_star[s:]) - self.kd * v[s:], np.zeros(0)
 
 
 def test_a_users_controller_runs_in_workers_as_in_serial(robot, q0s):
