@@ -9,9 +9,10 @@ The integrated state is
 q in the paper's order ``(q_u, q_a)``, :math:`\\xi` the controller state of the protocol
 (integrated only for the continuous controller; a sampled-data controller holds it between
 ticks), ``aux`` the controller's auxiliary quadratures along the true motion (its optional
-``auxiliary_rate``; PID-PBC: :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u`, so that the
-recorded H_d needs no quadrature per sample) and :math:`w = \\int |y_d|^2_{K_P} dt` (or
-the controller's ``dissipation_rate``) when ``record_dissipation`` is on. The engine reaches the controller only through
+``auxiliary_rate``; PID-PBC: :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u` on the
+static form, so that the recorded H_d needs no quadrature per sample) and
+:math:`w = \\int |y_d|^2_{K_P} dt` (or the controller's ``dissipation_rate``) when
+``record_dissipation`` is on. The engine reaches the controller only through
 :mod:`~pidpbc_pin.simulation.protocol`.
 """
 
@@ -116,7 +117,8 @@ class ClosedLoop:
         self.i_xi = 2 * n
         self.i_aux = 2 * n + (0 if self.sampled else self.k)
         # auxiliary quadratures the diagnostics need (PID-PBC: V_N(q_u) along the motion)
-        self.n_aux = int(getattr(ctrl, "auxiliary_size", 0) or 0)
+        states = getattr(ctrl, "auxiliary_states", None)
+        self.n_aux = int(states(self.sampled)) if callable(states) else 0
         self.i_w = self.i_aux + self.n_aux
         self.dim = self.i_w + (1 if opts.record_dissipation else 0)
         self.plant = Plant(opts.plant, opts.damping, opts.disturbance, opts.torque_limits)
@@ -127,8 +129,9 @@ class ClosedLoop:
         self.held_xi = opts.xi0.copy()
         self.held_tau = np.zeros(self.m)
         self.memory: Any = None  # the sampled-data controller's memory between ticks
+        self._law_of: Any = None  # the controller whose control call is cached in _law
+        self._law: Any = None
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
-        self._nan_m = np.full(self.m, np.nan)
         self._init_stop(ctrl)
 
     # ------------------------------------------------------------------ stop condition
@@ -184,20 +187,51 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ controller
     def control(self, c: Any, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray,
-                xi: np.ndarray) -> tuple[np.ndarray, Any]:
-        """(tau, xi_dot); NaN torque, flagged in the monitor, where the law is undefined."""
+                xi: np.ndarray) -> tuple[np.ndarray | None, Any]:
+        """(tau, xi_dot); tau ``None``, flagged in the monitor, where the law is undefined."""
         try:
-            tau, xidot = c.control(q, v, xi)
+            if c is not self._law_of:
+                self._law_of = c
+                self._law = getattr(c, "control_unchecked", None) or c.control
+            tau, xidot = self._law(q, v, xi)
         except GainError as exc:
             self.monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
-            return self._nan_m, None
+            return None, None
         except (PidPbcError, np.linalg.LinAlgError) as exc:
             self.monitor.flag(t, x, f"the controller's torque ({exc})")
-            return self._nan_m, None
-        tau = np.asarray(tau, dtype=float)
+            return None, None
+        if type(tau) is not np.ndarray:
+            tau = np.asarray(tau, dtype=float)
         if not finite(tau):
             self.monitor.flag(t, x, f"the controller's torque ({fmt(tau)})")
+            return None, None
         return tau, xidot
+
+    def continuous_rhs(self) -> Any:
+        """dx/dt of the continuous closed loop as a closure: :meth:`rhs` with the lookups
+        done once (the hot loop of a run)."""
+        n, n2, i_aux, dim = self.n, 2 * self.n, self.i_aux, self.dim
+        if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
+            return self.rhs
+        monitor, accel, control, loop = self.monitor, self.plant.acceleration, self.control, self
+        has_state = self.k > 0
+
+        def rhs(t: float, x: np.ndarray) -> np.ndarray:
+            monitor.nfev += 1
+            if not finite(x):
+                monitor.flag_trial_state(t, x, dim)
+                return np.full(dim, np.nan)
+            q, v = x[:n], x[n:n2]
+            tau, xidot = control(loop.ctrl, t, x, q, v, x[n2:i_aux])
+            if tau is None:
+                return np.full(dim, np.nan)
+            acc = accel(t, q, v, tau)
+            out = np.concatenate((v, acc, xidot)) if has_state else np.concatenate((v, acc))
+            if not finite(acc):
+                monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
+            return out
+
+        return rhs
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
@@ -217,7 +251,7 @@ class ClosedLoop:
         else:
             xi = x[self.i_xi:self.i_aux]
             tau, xidot = self.control(c, t, x, q, v, xi)
-            if not finite(tau):
+            if tau is None:
                 out.fill(np.nan)
                 return out
             if self.k:
