@@ -793,13 +793,6 @@ class PIDPBC:
     stop_name = "det K(q_u)"
     stop_reason = "the control law (eq. bark) becomes singular (A5 fails along the motion)"
 
-    def __getstate__(self) -> dict[str, Any]:
-        # the simulation caches (a closure, the last det K) are rebuilt after unpickling
-        state = dict(self.__dict__)
-        for key in ("_law", "_last_det"):
-            state.pop(key, None)
-        return state
-
     def _in_form(self, form: str) -> PIDPBC:
         self.form = form
         return self
@@ -1041,8 +1034,11 @@ class PIDPBC:
         """What pickling sends (e.g. to the workers of :func:`~pidpbc_pin.simulate_many`):
         the attributes as they are (the robot pickles itself, see ``Robot.__getstate__``),
         so that an unpickled controller computes the same torques bit for bit, without
-        re-running the assumption checks of the constructor."""
+        re-running the assumption checks of the constructor. The simulation caches (the
+        torque law as a closure, the last det K) are left out and rebuilt on first use."""
         state = self.__dict__.copy()
+        for key in ("_law", "_last_det"):
+            state.pop(key, None)
         state["_read_only"] = _read_only_arrays(state)
         return state
 

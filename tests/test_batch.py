@@ -123,6 +123,7 @@ def test_robot_with_springs_and_generated_urdf_pickles_exactly(rng):
 
 
 def test_controller_pickles_exactly(ctrl, rng):
+    pp.simulate(ctrl, [0.2, -0.6], t_final=0.1, n_out=2)  # fills the simulation caches
     clone = pickle.loads(pickle.dumps(ctrl))
     assert not clone.q_star.flags.writeable and not clone.KP.flags.writeable
     for _ in range(5):
