@@ -119,6 +119,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"\noutcomes: {ref.counts()}; a serial run: {1e3 * np.mean(ref.wall_time):.1f} ms "
           f"wall, {1e3 * cpu:.1f} ms CPU, {np.mean(ref.nfev):.0f} vector-field evaluations "
           f"(mean); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    for status in ref.counts():
+        sel = np.array([s == status for s in ref.status])
+        print(f"  {status}: {sel.sum()} runs, {1e3 * np.mean(ref.cpu_time[sel]):.1f} ms CPU, "
+              f"{np.mean(ref.nfev[sel]):.0f} evaluations, t_end {np.mean(ref.t_end[sel]):.3g} s "
+              "(mean)")
     print(f"{'backend':<36} {'runs/s':>8} {'x serial':>9} {'10^4 runs':>11} "
           f"{'idle cores':>12} {'CPU/run':>9}")
     for r in rows:
