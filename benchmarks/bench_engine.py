@@ -6,14 +6,17 @@ taken in this one run (minimum over ``--repeats``):
 
 1. **diagnostics**: ``simulate(..., n_out=1001)`` followed by reading every recorded signal
    (tau, u, y_d, K, det_K, H_d, U, qdd) over the same run with ``n_out=2``. Aim <= 1.3.
+   Also printed: the same call without reading them (they are evaluated on first access);
+   its excess is the recording of the states, mostly DOP853's dense output (three more
+   evaluations of the vector field in every step that holds a sample).
 2. **closed loop / bare solve_ivp**: ``simulate(..., n_out=2)`` over
    ``scipy.integrate.solve_ivp(method="DOP853")`` whose vector field makes the same calls
    (``pin.crba``, ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity`` in the
    torque kernel, ``pin.aba``) at the same rtol/atol, over the same two segments with the
    same jump of z1. Aim <= 1.3. The vector-field cost per evaluation is printed too.
-3. **sampled data at 1 kHz**: ``simulate(..., control_period=1e-3)`` for 10 s, its wall
-   time, the real-time factor, and the ratio to a bare loop doing the same work per tick
-   (the torque law once, then the engine's fixed-step integration of the plant).
+3. **sampled data at 1 kHz**: ``simulate(..., control_period=1e-3)`` for 10 s: wall time,
+   real-time factor, evaluations of the plant's vector field a tick (4: one RK4 step) and
+   the cost of a tick (the torque law once, the plant integration, the bookkeeping).
 
 Usage::
 

@@ -179,7 +179,15 @@ def simulate(
     :math:`\\tau_k` constant until :math:`t_{k+1}` (zero-order hold), as a digital controller
     on hardware does. A set-point change takes effect (jump of :math:`z_1`) at its instant;
     the held torque changes at the next tick. As T -> 0 the result converges to the
-    continuous closed loop.
+    continuous closed loop (first order in T). A controller without ``sampled_update``
+    holds its previous rate instead (forward Euler on its state). Between ticks the plant is
+    integrated by the classical fourth-order Runge-Kutta method with the fixed step
+    h = min(T, ``max_step``, 1 ms): the held torque makes the vector field smooth within a
+    tick and every tick is a step boundary, so the global error is O(h^4) (measured: below
+    1e-7 m at T = 4 ms, h = 1 ms on the Sec. 6.2 run, against some 1e-3 for the hold
+    itself); one integration per tick, no solver is built per tick. ``method``, ``rtol``
+    and ``atol`` apply to the continuous controller only. With sampled data the stop margin
+    (det K) is checked at the ticks, where the law is evaluated.
 
     **Stops.** The run stops, with :attr:`Trajectory.status` and a message naming the time
     and state, when
@@ -191,7 +199,13 @@ def simulate(
       ``max_state_norm``;
     - ``"nan"``: the controller or the dynamics returned NaN or inf;
     - ``"integration_failed"``: the scipy integrator could not continue (step size too
-      small).
+      small), or the step budget ``max_steps`` is exhausted.
+
+    **Recorded signals.** The states (t, q, v, xi) are recorded during the run; tau, qdd and
+    the controller's diagnostics (PID-PBC: u, z1, z2, y_d, K, det_K, H_d, U) are evaluated on
+    first access, vectorised over the samples, with V_N(q_u) taken from the integrated
+    z1 (continuous integrator form) or an auxiliary state instead of a quadrature per
+    sample (:data:`~pidpbc_pin.simulation.trajectory.LAZY`).
 
     **Plant.** ``plant`` (default: the controller's own ``robot``) is the robot that moves,
     with the same joints; see :mod:`pidpbc_pin.simulation.plant` for the equation (URDF
