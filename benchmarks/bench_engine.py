@@ -103,7 +103,7 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (min kept)")
     args = ap.parse_args(argv)
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, GAINS, np.zeros(2))
@@ -124,22 +124,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         return tr
 
     run(2)  # warm up (Numba cache, imports)
+    _bare_solve_ivp(ctrl)
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
-    t2, tr2 = _best(lambda: run(2), args.repeats)
-    t1001_lazy, _ = _best(lambda: run(1001), args.repeats)
-    t1001, _ = _best(run_and_read, args.repeats)
+    # interleaved rounds, the minimum of each kept: every measure sees the same machine load
+    best = {"2": math.inf, "lazy": math.inf, "read": math.inf, "bare": math.inf}
+    for _ in range(args.repeats):
+        for key, fn in (("2", lambda: run(2)), ("lazy", lambda: run(1001)),
+                        ("read", run_and_read), ("bare", lambda: _bare_solve_ivp(ctrl))):
+            dt, res = _best(fn, 1)
+            if dt < best[key]:
+                best[key] = dt
+                if key == "2":
+                    tr2 = res
+                if key == "bare":
+                    x_bare, nfev_bare = res
+    t2, t1001_lazy, t1001, tb = best["2"], best["lazy"], best["read"], best["bare"]
     print("1. diagnostics of the README's call (1001 samples) over the same run with 2")
     print(f"   n_out=2: {t2 * 1e3:8.1f} ms   n_out=1001 (not read): {t1001_lazy * 1e3:8.1f} ms"
           f"   n_out=1001, every signal read: {t1001 * 1e3:8.1f} ms")
     print(f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= 1.3); "
           f"not read: {t1001_lazy / t2:.2f}")
-
-    # interleaved, so that both see the same load of the machine
-    t2 = tb = math.inf
-    for _ in range(args.repeats):
-        ta_, tr2 = _best(lambda: run(2), 1)
-        tb_, (x_bare, nfev_bare) = _best(lambda: _bare_solve_ivp(ctrl), 1)
-        t2, tb = min(t2, ta_), min(tb, tb_)
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
     print("2. closed loop, 2 samples, over a bare solve_ivp(DOP853) on the same calls")
     print(f"   engine {t2 * 1e3:8.1f} ms (nfev {tr2.nfev})   bare {tb * 1e3:8.1f} ms "
@@ -147,7 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"   ratio = {t2 / tb:.2f}   (aim <= 1.3); per evaluation "
           f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us")
 
-    ts, trs = _best(lambda: run(2, control_period=1e-3), args.repeats)
+    ts, trs = _best(lambda: run(2, control_period=1e-3), max(1, args.repeats // 3))
     print("3. sampled data at 1 kHz, 10 s")
     print(f"   {ts * 1e3:8.1f} ms, real-time factor {T_FINAL / ts:.1f}x, nfev {trs.nfev} "
           f"({trs.nfev / 1e4:.1f} evaluations a tick), {ts / 1e4 * 1e6:.1f} us a tick")

@@ -967,8 +967,10 @@ class PIDPBC:
         :math:`y_{d,k-1}` (``None`` at the first tick). Returns (tau_k, xi_k, y_{d,k}).
         """
         m, T = self._m, float(period)
-        y_k = np.asarray(self.y_d(q, v), dtype=float)
         xi = np.asarray(xi, dtype=float)
+        if self.derivative == "exact" and self._plain_evaluate:
+            return self._sampled_exact(q, v, xi, T, memory)
+        y_k = np.asarray(self.y_d(q, v), dtype=float)
         parts = []
         if self.form == "integrator":
             z1 = xi[:m] if memory is None else xi[:m] + 0.5 * T * (memory + y_k)
@@ -985,6 +987,27 @@ class PIDPBC:
         tau, _, detK = self.evaluate(q, v, z1, z2)
         self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
         return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
+
+    def _sampled_exact(self, q: Any, v: Any, xi: np.ndarray, T: float, memory: Any
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
+        not depend on z1), the torque from a second call at the updated z1."""
+        robot, m = self.robot, self._m
+        q = robot._check_vector(q)
+        v = robot._check_vector(v, "v")
+        if self.form == "integrator":
+            z_prev = robot._check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
+            tau, detK, y_k = self._torque_exact(q, v, z_prev)
+            if memory is not None:
+                tau, detK, _ = self._torque_exact(q, v, z_prev + 0.5 * T * (memory + y_k))
+                z_prev = z_prev + 0.5 * T * (memory + y_k)
+            new_xi = z_prev
+        else:
+            tau, detK, y_k = self._torque_exact(q, v, self.integrator_from_q(q))
+            new_xi = np.zeros(0)
+        self._check_det(q, detK)
+        self._last_det = (q.copy(), float(detK))  # for stop_margin
+        return tau, new_xi, y_k
 
     def dissipation_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> float:
         """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. dotu)."""
