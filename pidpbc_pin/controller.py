@@ -796,7 +796,7 @@ class PIDPBC:
     def __getstate__(self) -> dict[str, Any]:
         # the simulation caches (a closure, the last det K) are rebuilt after unpickling
         state = dict(self.__dict__)
-        for key in ("_law", "_last_det"):
+        for key in ("_law", "_last_det", "control_unchecked"):
             state.pop(key, None)
         return state
 
@@ -811,8 +811,8 @@ class PIDPBC:
         import copy
 
         new = copy.copy(self)
-        new.__dict__.pop("_law", None)  # bound to the form
-        new.__dict__.pop("_last_det", None)
+        for key in ("_law", "_last_det", "control_unchecked"):  # bound to the form
+            new.__dict__.pop(key, None)
         return new._in_form(form)
 
     @property
@@ -882,7 +882,8 @@ class PIDPBC:
         right sizes): the hot path of a simulation, the torque kernel once."""
         law = self.__dict__.get("_law")
         if law is None:
-            law = self.__dict__["_law"] = self._make_law()
+            # the closure shadows this method on the instance from now on
+            law = self.__dict__["_law"] = self.__dict__["control_unchecked"] = self._make_law()
         return law(q, v, xi)
 
     def _make_law(self) -> Any:

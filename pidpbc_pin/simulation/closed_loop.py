@@ -215,6 +215,7 @@ class ClosedLoop:
             return self.rhs
         monitor, accel, control, loop = self.monitor, self.plant.acceleration, self.control, self
         has_state = self.k > 0
+        law: list[Any] = [None, None]  # (controller, its control call)
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             monitor.nfev += 1
@@ -222,9 +223,18 @@ class ClosedLoop:
                 monitor.flag_trial_state(t, x, dim)
                 return np.full(dim, np.nan)
             q, v = x[:n], x[n:n2]
-            tau, xidot = control(loop.ctrl, t, x, q, v, x[n2:i_aux])
-            if tau is None:
-                return np.full(dim, np.nan)
+            c = loop.ctrl
+            if c is not law[0]:
+                law[0], law[1] = c, getattr(c, "control_unchecked", None) or c.control
+            try:
+                tau, xidot = law[1](q, v, x[n2:i_aux])
+                ok = type(tau) is np.ndarray and finite(tau)
+            except (PidPbcError, np.linalg.LinAlgError):
+                ok = False
+            if not ok:  # the wrapper flags the reason in the monitor
+                tau, xidot = control(c, t, x, q, v, x[n2:i_aux])
+                if tau is None:
+                    return np.full(dim, np.nan)
             acc = accel(t, q, v, tau)
             out = np.concatenate((v, acc, xidot)) if has_state else np.concatenate((v, acc))
             if not finite(acc):
