@@ -19,6 +19,7 @@ from .protocol import (
     SupportsSampledData,
     SupportsSetpoints,
     SupportsStop,
+    SupportsUncheckedControl,
     check_controller,
 )
 from .trajectory import DIAGNOSTICS, STATUSES, LimitReport, Trajectory
@@ -33,6 +34,7 @@ __all__ = [
     "SupportsSampledData",
     "SupportsSetpoints",
     "SupportsStop",
+    "SupportsUncheckedControl",
     "Trajectory",
     "check_controller",
     "simulate",

@@ -37,10 +37,12 @@ class _Signals:
                 self._cmd = self.held
             else:
                 tau = np.empty((self.N, self.loop.m))
-                controllers = self.loop.opts.controllers
+                laws = [getattr(c, "control_unchecked", None) or c.control
+                        for c in self.loop.opts.controllers]
+                q, v, xi, seg = self.q, self.v, self.xi, self.seg
                 for k in range(self.N):
                     try:
-                        tk, _ = controllers[self.seg[k]].control(self.q[k], self.v[k], self.xi[k])
+                        tk, _ = laws[seg[k]](q[k], v[k], xi[k])
                     except (PidPbcError, np.linalg.LinAlgError):  # undefined at a stop sample
                         tk = np.nan
                     tau[k] = tk
@@ -57,9 +59,9 @@ class _Signals:
         plant = self.loop.plant
         tau = plant.saturate(self.commanded())
         qdd = np.full((self.N, self.loop.n), np.nan)
-        for k in range(self.N):
-            if np.all(np.isfinite(tau[k])):
-                qdd[k] = plant.acceleration(float(self.t[k]), self.q[k], self.v[k], tau[k])
+        ok = np.all(np.isfinite(tau), axis=1)
+        for k in np.flatnonzero(ok):
+            qdd[k] = plant.acceleration(float(self.t[k]), self.q[k], self.v[k], tau[k])
         return {"tau": tau, "qdd": qdd, **self.diagnostics(tau)}
 
     def diagnostics(self, tau: np.ndarray) -> dict[str, Any]:
