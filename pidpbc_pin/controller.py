@@ -46,7 +46,7 @@ import pinocchio as pin
 
 from . import _kernels
 from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError
-from .robot import Robot, _freeze, _read_only_arrays
+from .robot import Robot
 
 __all__ = ["EQUILIBRIUM_TOLERANCE", "GainReport", "Gains", "PIDPBC", "SINGULAR_GAIN_TOLERANCE"]
 
@@ -793,6 +793,13 @@ class PIDPBC:
     stop_name = "det K(q_u)"
     stop_reason = "the control law (eq. bark) becomes singular (A5 fails along the motion)"
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the simulation caches (a closure, the last det K) are rebuilt after unpickling
+        state = dict(self.__dict__)
+        for key in ("_law", "_last_det", "control_unchecked"):
+            state.pop(key, None)
+        return state
+
     def _in_form(self, form: str) -> PIDPBC:
         self.form = form
         return self
@@ -804,8 +811,8 @@ class PIDPBC:
         import copy
 
         new = copy.copy(self)
-        new.__dict__.pop("_law", None)  # bound to the form
-        new.__dict__.pop("_last_det", None)
+        for key in ("_law", "_last_det", "control_unchecked"):  # bound to the form
+            new.__dict__.pop(key, None)
         return new._in_form(form)
 
     @property
@@ -875,7 +882,8 @@ class PIDPBC:
         right sizes): the hot path of a simulation, the torque kernel once."""
         law = self.__dict__.get("_law")
         if law is None:
-            law = self.__dict__["_law"] = self._make_law()
+            # the closure shadows this method on the instance from now on
+            law = self.__dict__["_law"] = self.__dict__["control_unchecked"] = self._make_law()
         return law(q, v, xi)
 
     def _make_law(self) -> Any:
@@ -960,8 +968,10 @@ class PIDPBC:
         :math:`y_{d,k-1}` (``None`` at the first tick). Returns (tau_k, xi_k, y_{d,k}).
         """
         m, T = self._m, float(period)
-        y_k = np.asarray(self.y_d(q, v), dtype=float)
         xi = np.asarray(xi, dtype=float)
+        if self.derivative == "exact" and self._plain_evaluate:
+            return self._sampled_exact(q, v, xi, T, memory)
+        y_k = np.asarray(self.y_d(q, v), dtype=float)
         parts = []
         if self.form == "integrator":
             z1 = xi[:m] if memory is None else xi[:m] + 0.5 * T * (memory + y_k)
@@ -978,6 +988,27 @@ class PIDPBC:
         tau, _, detK = self.evaluate(q, v, z1, z2)
         self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
         return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
+
+    def _sampled_exact(self, q: Any, v: Any, xi: np.ndarray, T: float, memory: Any
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
+        not depend on z1), the torque from a second call at the updated z1."""
+        robot, m = self.robot, self._m
+        q = robot._check_vector(q)
+        v = robot._check_vector(v, "v")
+        if self.form == "integrator":
+            z_prev = robot._check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
+            tau, detK, y_k = self._torque_exact(q, v, z_prev)
+            if memory is not None:
+                tau, detK, _ = self._torque_exact(q, v, z_prev + 0.5 * T * (memory + y_k))
+                z_prev = z_prev + 0.5 * T * (memory + y_k)
+            new_xi = z_prev
+        else:
+            tau, detK, y_k = self._torque_exact(q, v, self.integrator_from_q(q))
+            new_xi = np.zeros(0)
+        self._check_det(q, detK)
+        self._last_det = (q.copy(), float(detK))  # for stop_margin
+        return tau, new_xi, y_k
 
     def dissipation_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> float:
         """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. dotu)."""
@@ -1030,22 +1061,19 @@ class PIDPBC:
         return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
 
     # ------------------------------------------------------------------ pickling
-    def __getstate__(self) -> dict[str, Any]:
-        """What pickling sends (e.g. to the workers of :func:`~pidpbc_pin.simulate_many`):
-        the attributes as they are (the robot pickles itself, see ``Robot.__getstate__``),
-        so that an unpickled controller computes the same torques bit for bit, without
-        re-running the assumption checks of the constructor. The simulation caches (the
-        torque law as a closure, the last det K) are left out and rebuilt on first use."""
-        state = self.__dict__.copy()
-        for key in ("_law", "_last_det"):
-            state.pop(key, None)
-        state["_read_only"] = _read_only_arrays(state)
-        return state
+    #: arrays made read-only on construction; pickling drops the flag, unpickling sets it
+    _READ_ONLY = ("q_star", "KP", "KI", "KD", "_z1_eq")
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        state = dict(state)
-        _freeze(state, state.pop("_read_only", ()))
+        """Unpickling (e.g. in the workers of :func:`~pidpbc_pin.simulate_many`): the
+        attributes as sent (the robot rebuilds its own buffers, see ``Robot.__setstate__``),
+        so that the copy computes the same torques bit for bit without re-running the
+        constructor's assumption checks; the read-only arrays stay read-only."""
         self.__dict__.update(state)
+        for name in self._READ_ONLY:
+            arr = self.__dict__.get(name)
+            if isinstance(arr, np.ndarray):
+                arr.setflags(write=False)
 
 
 @dataclass(frozen=True, repr=False)
