@@ -54,6 +54,9 @@ _LAZY = {
     "nominal_run": "analysis",
     "region_of_attraction": "analysis",
     "tune_gains": "analysis",
+    "BatchResult": "batch",
+    "RunSummary": "batch",
+    "simulate_many": "batch",
 }
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
@@ -61,6 +64,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "ActuationTable",
     "AssumptionReport",
     "AssumptionResult",
+    "BatchResult",
     "ConfigurationError",
     "Controller",
     "EquilibriumError",
@@ -75,6 +79,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "PidPbcError",
     "RegionEstimate",
     "Robot",
+    "RunSummary",
     "SimulationError",
     "Spring",
     "Trajectory",
@@ -89,6 +94,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "nominal_run",
     "region_of_attraction",
     "simulate",
+    "simulate_many",
     "tune_gains",
 ]
 
