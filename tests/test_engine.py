@@ -382,6 +382,9 @@ def test_controller_still_pickles_after_a_run(ctrl):
 def test_trajectory_pickles_with_its_diagnostics(ctrl):
     tr = pp.simulate(ctrl, Q0, t_final=1.0, n_out=11)
     assert tr.diagnostics_pending
+    tau = tr.tau  # tau alone first (a batch's peak torque): diagnostics still deferred
+    assert tr.diagnostics_pending and "H_d" not in tr.__dict__
+    np.testing.assert_array_equal(tr.tau, tau)
     back = pickle.loads(pickle.dumps(tr))
     assert not tr.diagnostics_pending
     np.testing.assert_array_equal(back.H_d, tr.H_d)

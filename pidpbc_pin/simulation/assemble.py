@@ -29,6 +29,7 @@ class _Signals:
         self.aux = np.array(r.aux, dtype=float).reshape(N, loop.n_aux) if loop.n_aux else None
         self.held = np.array(r.tau, dtype=float).reshape(N, loop.m) if loop.sampled else None
         self._cmd: np.ndarray | None = None
+        self._tq: dict[str, np.ndarray] | None = None
 
     def commanded(self) -> np.ndarray:
         """The controller's torque at every sample (held values with sampled data)."""
@@ -55,14 +56,19 @@ class _Signals:
             return None
         return np.array([plant.disturbance(float(tk)) for tk in self.t]).reshape(self.N, -1)
 
-    def evaluate(self) -> dict[str, Any]:
-        plant = self.loop.plant
-        tau = plant.saturate(self.commanded())
-        qdd = np.full((self.N, self.loop.n), np.nan)
-        ok = np.all(np.isfinite(tau), axis=1)
-        for k in np.flatnonzero(ok):
-            qdd[k] = plant.acceleration(float(self.t[k]), self.q[k], self.v[k], tau[k])
-        return {"tau": tau, "qdd": qdd, **self.diagnostics(tau)}
+    def evaluate(self, part: str = "all") -> dict[str, Any]:
+        """tau and qdd (``part="signals"``), plus the diagnostics (``"all"``)."""
+        if self._tq is None:
+            plant = self.loop.plant
+            tau = plant.saturate(self.commanded())
+            qdd = np.full((self.N, self.loop.n), np.nan)
+            ok = np.all(np.isfinite(tau), axis=1)
+            for k in np.flatnonzero(ok):
+                qdd[k] = plant.acceleration(float(self.t[k]), self.q[k], self.v[k], tau[k])
+            self._tq = {"tau": tau, "qdd": qdd}
+        if part == "signals":
+            return dict(self._tq)
+        return {**self._tq, **self.diagnostics(self._tq["tau"])}
 
     def diagnostics(self, tau: np.ndarray) -> dict[str, Any]:
         controllers = self.loop.opts.controllers

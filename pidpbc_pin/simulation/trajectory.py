@@ -4,8 +4,9 @@ The arrays every controller gives (t, q, v, xi, q_star) are filled when the run 
 torque and acceleration at the samples (tau, qdd) and the signals of the PID-PBC (z1, z2, u,
 y_d, K, det_K, H_d, U, from the controller's optional ``diagnostics`` member, see
 :mod:`pidpbc_pin.simulation.protocol`; ``None`` for a controller without one) are evaluated
-on first access of any of them (:data:`LAZY`), in one pass over the samples, so a run whose
-signals are never read does not pay for them. Pickling or saving a trajectory evaluates
+on first access (:data:`LAZY`; tau and qdd alone when they are read first, everything on
+the first diagnostic), in one pass over the samples, so a run whose signals are never read
+does not pay for them. Pickling or saving a trajectory evaluates
 them first. They are functions of the recorded states and of the controller objects, which
 must not be changed in between.
 """
@@ -173,7 +174,7 @@ class Trajectory:
     velocity_limit: LimitReport | None = None
     plant_name: str = ""
     engine: str = "pinocchio"
-    _deferred: Callable[[], dict[str, Any]] | None = field(default=None, compare=False)
+    _deferred: Callable[[str], dict[str, Any]] | None = field(default=None, compare=False)
 
     _ARRAYS = ("t", "q", "v", "qdd", "tau", "u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U",
                "q_star", "dissipation", "xi", "tau_command", "disturbance")
@@ -188,19 +189,22 @@ class Trajectory:
                 self.__dict__.pop(name, None)
 
     def __getattr__(self, name: str) -> Any:
-        # only called when normal lookup fails: a deferred diagnostic not yet evaluated
+        # only called when normal lookup fails: a deferred signal not yet evaluated
         d = object.__getattribute__(self, "__dict__")
         if name in LAZY and d.get("_deferred") is not None:
-            self._evaluate_diagnostics()
+            self._evaluate_diagnostics("signals" if name in ("tau", "qdd") else "all")
             return d[name]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
-    def _evaluate_diagnostics(self) -> None:
+    def _evaluate_diagnostics(self, part: str = "all") -> None:
+        """Evaluate the deferred signals: ``"signals"`` (tau, qdd) or ``"all"``."""
         d = self.__dict__
-        thunk, d["_deferred"] = d["_deferred"], None
-        values = thunk()
+        values = d["_deferred"](part)
         for name in LAZY:
-            d[name] = values.get(name)
+            if name not in d and (part == "all" or name in values):
+                d[name] = values.get(name)
+        if part == "all":
+            d["_deferred"] = None
 
     @property
     def diagnostics_pending(self) -> bool:
