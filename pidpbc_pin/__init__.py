@@ -13,7 +13,7 @@ True
 
 from __future__ import annotations
 
-from ._lazy import keep_names_over_submodules, lazy_getattr
+from ._lazy import lazy_getattr
 from .errors import (
     ActuationError,
     ConfigurationError,
@@ -100,11 +100,6 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
 
 
 __getattr__ = lazy_getattr(__name__, _LAZY, globals())
-
-# The function ``simulate`` shares its name with the submodule that defines it: keep
-# ``pidpbc_pin.simulate`` the function whichever is imported first (``from
-# pidpbc_pin.simulate import Trajectory`` would otherwise rebind it to the module).
-keep_names_over_submodules(__name__, [name for name, module in _LAZY.items() if name == module])
 
 
 def __dir__() -> list[str]:

@@ -32,28 +32,6 @@ def lazy_getattr(
     return __getattr__
 
 
-def keep_names_over_submodules(package: str, names: Iterable[str]) -> None:
-    """Stop the import system from rebinding ``package.<name>`` to the submodule of that name.
-
-    Importing a submodule ``package.x`` sets the attribute ``x`` of ``package`` to the
-    module. When the package exports a *function* ``x`` from that submodule (``simulate``
-    from ``pidpbc_pin.simulate``) and imports it lazily, ``import pidpbc_pin.simulate``
-    would leave ``pidpbc_pin.simulate`` the module. This gives the package module a class
-    whose ``__setattr__`` ignores exactly those bindings, so the name keeps resolving (through
-    the lazy ``__getattr__``) to the function, whichever import runs first.
-    """
-    module = sys.modules[package]
-    guarded = frozenset(f"{package}.{name}" for name in names)
-
-    class _Package(types.ModuleType):
-        def __setattr__(self, name: str, value: Any) -> None:
-            if isinstance(value, types.ModuleType) and value.__name__ in guarded:
-                return
-            super().__setattr__(name, value)
-
-    module.__class__ = _Package
-
-
 class LazyModule:
     """A stand-in for the module ``name``, imported on the first read of one of its attributes.
 

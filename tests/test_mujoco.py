@@ -313,18 +313,22 @@ def test_missing_mesh_is_dropped_with_a_warning(cart):
 
 
 def test_a_urdf_mujoco_rejects_gives_a_urdf_error():
-    """A moment tensor breaking the triangle inequality (A + B < C) is not physical: Pinocchio
-    loads it, MuJoCo refuses it, and the error names MuJoCo's reason and the link."""
-    xml = pp.load_model("cart_pole").urdf_xml.replace(
-        '<inertia ixx="0.0" ixy="0.0" ixz="0.0" iyy="0.0" iyz="0.0" izz="0.0"/>\n'
-        '    </inertial>\n    <visual name="pole_rod">',
-        '<inertia ixx="0.01" ixy="0.0" ixz="0.0" iyy="0.01" iyz="0.0" izz="0.05"/>\n'
-        '    </inertial>\n    <visual name="pole_rod">',
+    """A moment tensor breaking the triangle inequality (A + B < C) is not physical. On a
+    moving link the Robot refuses it; on a link fixed to its parent (a sensor frame) it is a
+    load note, since Pinocchio merges it into the parent body, but MuJoCo keeps the body
+    (fusestatic="false") and refuses it: the error names MuJoCo's reason and the link."""
+    sensor = (
+        '  <link name="sensor_link">\n    <inertial><origin xyz="0 0 0"/><mass value="0.01"/>'
+        '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.05"/></inertial>\n'
+        '  </link>\n  <joint name="sensor_mount" type="fixed"><parent link="pole_link"/>'
+        '<child link="sensor_link"/><origin xyz="0 0 0.1"/></joint>\n</robot>'
     )
+    xml = pp.load_model("cart_pole").urdf_xml.replace("</robot>", sensor)
     robot = pp.Robot.from_urdf(xml)
+    assert any("sensor_link" in note for note in robot.load_notes)
     with pytest.raises(URDFError, match="MuJoCo rejected the URDF.*A \\+ B >= C") as info:
         MujocoPlant(robot)
-    assert info.value.link == "pole_link"
+    assert info.value.link == "sensor_link"
 
 
 def test_a_robot_without_urdf_text_is_refused(cart):

@@ -78,9 +78,9 @@ def test_loading_a_bundled_model_and_building_a_controller_stays_light():
 @pytest.mark.parametrize(
     "first",
     [
-        "import pidpbc_pin.simulate",
-        "from pidpbc_pin.simulate import Trajectory",
-        "import pidpbc_pin.simulate as sim",
+        "import pidpbc_pin.simulation",
+        "from pidpbc_pin.simulation import Trajectory",
+        "import pidpbc_pin.simulation as sim",
         "from pidpbc_pin import simulate",
     ],
 )

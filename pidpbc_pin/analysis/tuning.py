@@ -88,7 +88,7 @@ def nominal_run(
     half-width towards its upper bound, a small step from rest such as a first test on a
     bench would make. The run is ``pp.simulate`` with its default tolerances and stops.
     """
-    from ..simulate import simulate
+    from ..simulation import simulate
 
     robot = ctrl.robot
     lo, hi = _resolve_domain(robot, domain)

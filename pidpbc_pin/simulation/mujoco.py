@@ -616,8 +616,8 @@ def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: 
         traj.qdd = qdd
     else:  # the signals stay deferred; qdd is MuJoCo's, not the Pinocchio plant's
 
-        def evaluate() -> dict[str, Any]:
-            values = pending()
+        def evaluate(part: str = "all") -> dict[str, Any]:
+            values = pending(part)
             values["qdd"] = qdd
             return values
 
