@@ -48,7 +48,14 @@ from . import _kernels
 from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError
 from .robot import Robot
 
-__all__ = ["EQUILIBRIUM_TOLERANCE", "GainReport", "Gains", "PIDPBC", "SINGULAR_GAIN_TOLERANCE"]
+__all__ = [
+    "EQUILIBRIUM_TOLERANCE",
+    "GainReport",
+    "Gains",
+    "MAX_GAIN_SAMPLES",
+    "PIDPBC",
+    "SINGULAR_GAIN_TOLERANCE",
+]
 
 #: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. nabvu1).
 EQUILIBRIUM_TOLERANCE = 1e-8
@@ -56,18 +63,101 @@ EQUILIBRIUM_TOLERANCE = 1e-8
 #: Relative threshold under which |det K(q_u)| counts as singular in :meth:`PIDPBC.torque`.
 SINGULAR_GAIN_TOLERANCE = 1e-12
 
+#: Largest ``samples`` that :meth:`PIDPBC.check_gains` accepts (checked before allocating).
+MAX_GAIN_SAMPLES = 100_000
+
+
+def _gain_array(name: str, value: Any) -> np.ndarray:
+    """A gain as a float64 array (0-d or 2-d), refusing bools, text and non-numbers."""
+    if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
+        raise GainError(
+            f"gain {name} must be a real number or a square matrix of real numbers, got "
+            f"{type(value).__name__} {value!r}"
+        )
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise GainError(
+            f"gain {name} must be a real number or a square matrix of real numbers, got "
+            f"{value!r}"
+        ) from exc
+    if np.asarray(value).dtype.kind == "b":
+        raise GainError(f"gain {name} must hold real numbers, not bools, got {value!r}")
+    if arr.ndim not in (0, 2) or (arr.ndim == 2 and arr.shape[0] != arr.shape[1]):
+        raise GainError(
+            f"gain {name} has shape {arr.shape}; expected a scalar or a square (m, m) matrix"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise GainError(f"gain {name} has non-finite entries: {value!r}")
+    return arr
+
 
 def _as_matrix(name: str, value: Any, m: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
+    arr = _gain_array(name, value)
     if arr.ndim == 0:
         arr = float(arr) * np.eye(m)
     if arr.shape != (m, m):
         raise GainError(f"gain {name} has shape {arr.shape}; expected a scalar or ({m}, {m})")
-    if not np.all(np.isfinite(arr)):
-        raise GainError(f"gain {name} has non-finite entries")
     if not np.allclose(arr, arr.T, rtol=0, atol=1e-12 * max(1.0, float(np.abs(arr).max()))):
         raise GainError(f"gain {name} must be symmetric")
     return arr
+
+
+def _scalar_gain(name: str, val: Any) -> float:
+    """ke, ka, ku: a finite nonzero real number (not a bool, not text)."""
+    if isinstance(val, (bool, np.bool_, str, bytes)) or not isinstance(
+        val, (int, float, np.integer, np.floating)
+    ):
+        raise GainError(
+            f"gain {name} must be a real number (int or float), got {type(val).__name__} {val!r}"
+        )
+    try:
+        fval = float(val)
+    except OverflowError as exc:
+        raise GainError(f"gain {name} = {val!r} overflows a float64") from exc
+    if not np.isfinite(fval) or fval == 0.0:
+        raise GainError(f"gain {name} must be finite and nonzero, got {val!r}")
+    return fval
+
+
+def _flag(name: str, value: Any) -> bool:
+    """A True/False option; refuses the strings and numbers that bool() would accept."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ConfigurationError(f"{name} must be True or False, got {type(value).__name__} {value!r}")
+
+
+def _positive(name: str, value: Any, error: type[Exception] = ConfigurationError) -> float:
+    """A finite, strictly positive real number."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, float, np.integer, np.floating)
+    ):
+        raise error(
+            f"{name} must be a positive real number, got {type(value).__name__} {value!r}"
+        )
+    try:
+        x = float(value)
+    except OverflowError as exc:
+        raise error(f"{name} = {value!r} overflows a float64") from exc
+    if not (np.isfinite(x) and x > 0):
+        raise error(f"{name} must be a finite positive number, got {value!r}")
+    return x
+
+
+def _state_vector(robot: Robot, value: Any, name: str, size: int | None = None) -> np.ndarray:
+    """A finite float64 vector of ``size`` (default n) entries, refusing text and bools."""
+    size = robot.n if size is None else size
+    names = robot.coordinate_names if size == robot.n else None
+    expected = f"{size} finite numbers" + (f" in the order {names}" if names else "")
+    if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
+        raise ConfigurationError(f"{name} must be {expected}, got {type(value).__name__} {value!r}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"{name} must be {expected}, got {value!r}") from exc
+    if np.asarray(value).dtype.kind == "b":
+        raise ConfigurationError(f"{name} must be {expected}, not bools, got {value!r}")
+    return robot._check_vector(arr, name, size)
 
 
 @dataclass(frozen=True)
@@ -94,14 +184,11 @@ class Gains:
 
     def __post_init__(self) -> None:
         for name in ("ke", "ka", "ku"):
-            val = getattr(self, name)
-            try:
-                fval = float(val)
-            except (TypeError, ValueError) as exc:
-                raise GainError(f"gain {name} must be a real number, got {val!r}") from exc
-            if not np.isfinite(fval) or fval == 0.0:
-                raise GainError(f"gain {name} must be finite and nonzero, got {val!r}")
-            object.__setattr__(self, name, fval)
+            object.__setattr__(self, name, _scalar_gain(name, getattr(self, name)))
+        for name in ("KP", "KI", "KD"):
+            arr = _gain_array(name, getattr(self, name))
+            if arr.ndim == 0:
+                object.__setattr__(self, name, float(arr))
         if self.ka == self.ku:
             raise GainError(
                 f"gains ka and ku must differ (ka = ku = {self.ka}): then y_d = ka qdot_a and "
@@ -185,14 +272,32 @@ class PIDPBC:
     ) -> None:
         if not isinstance(robot, Robot):
             raise ConfigurationError(
-                f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}"
+                f"robot must be a pidpbc_pin.Robot (from Robot.from_urdf or load_model), got "
+                f"{type(robot).__name__} {robot!r:.60}"
             )
         if not isinstance(gains, Gains):
-            raise GainError(f"gains must be a pidpbc_pin.Gains, got {type(gains).__name__}")
-        if derivative not in ("exact", "filtered"):
+            raise GainError(
+                f"gains must be a pidpbc_pin.Gains, got {type(gains).__name__} {gains!r:.60}"
+            )
+        if not isinstance(derivative, str) or derivative not in ("exact", "filtered"):
             raise ConfigurationError(
                 f"derivative must be 'exact' or 'filtered', got {derivative!r}"
             )
+        cancel_potential = _flag("cancel_potential", cancel_potential)
+        check_class = _flag("check_class", check_class)
+        equilibrium_tol = _positive("equilibrium_tol", equilibrium_tol)
+        if isinstance(derivative_filter, (str, bytes)) or not hasattr(derivative_filter, "__len__"):
+            raise GainError(
+                "derivative_filter must be a pair (a, b) of positive numbers [1/s], got "
+                f"{type(derivative_filter).__name__} {derivative_filter!r}"
+            )
+        if len(derivative_filter) != 2:
+            raise GainError(
+                f"derivative_filter must be a pair (a, b) [1/s]; got {len(derivative_filter)} "
+                f"values {derivative_filter!r}"
+            )
+        a, b = (_positive(f"derivative_filter {k}", x, GainError)
+                for k, x in zip("ab", derivative_filter, strict=True))
         self.robot = robot
         self.gains = gains
         self.cancel_potential = bool(cancel_potential)
@@ -202,9 +307,6 @@ class PIDPBC:
         self.KP, self.KI, self.KD = gains.matrices(m)
         for mat in (self.KP, self.KI, self.KD):
             mat.setflags(write=False)
-        a, b = (float(x) for x in derivative_filter)
-        if not (a > 0 and b > 0 and np.isfinite(a) and np.isfinite(b)):
-            raise GainError(f"derivative_filter (a, b) must be positive, got {derivative_filter!r}")
         self.filter_a, self.filter_b = a, b
         self.equilibrium_tol = float(equilibrium_tol)
 
@@ -227,7 +329,7 @@ class PIDPBC:
                         "V_a(q_a); use cancel_potential=True",
                     )
 
-        q_star = robot._check_vector(q_star, "q_star")
+        q_star = _state_vector(robot, q_star, "q_star")
         self._check_equilibrium(q_star)
         self.q_star = q_star.copy()
         self.q_star.setflags(write=False)
@@ -658,6 +760,11 @@ class PIDPBC:
         g = self.gains
         s, m = self._s, self._m
         samples = _check_samples(samples)
+        if samples > MAX_GAIN_SAMPLES:
+            raise ConfigurationError(
+                f"samples = {samples} exceeds the limit MAX_GAIN_SAMPLES = {MAX_GAIN_SAMPLES} "
+                "of check_gains (each sample costs a few quadratures of V_N)"
+            )
         seed = _check_seed(seed)
         box = _resolve_domain(robot, domain)
         qs = np.random.default_rng(seed).uniform(box[0], box[1], size=(samples, robot.n))
@@ -784,6 +891,25 @@ class PIDPBC:
             coordinate_names=robot.coordinate_names,
             controller=repr(self),
         )
+
+    # ------------------------------------------------------------------ control loop
+    def discrete(
+        self,
+        dt: float,
+        *,
+        torque_limits: Any = None,
+        anti_windup: str | None = "conditional",
+    ) -> Any:
+        """A stateful stepper for a control loop of period dt [s]: ``tau = stepper.step(q, v)``.
+
+        The engine's sampled-data controller (``simulate(..., control_period=dt)``: Tustin
+        update of z1, held torque) one tick at a time, with its own Pinocchio data, optional
+        saturation ``torque_limits`` and anti-windup; see
+        :class:`~pidpbc_pin.discrete.DiscretePIDPBC`.
+        """
+        from .discrete import DiscretePIDPBC
+
+        return DiscretePIDPBC(self, dt, torque_limits=torque_limits, anti_windup=anti_windup)
 
 
 @dataclass(frozen=True, repr=False)

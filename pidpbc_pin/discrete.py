@@ -1,0 +1,426 @@
+"""The PID-PBC as a stateful stepper for a real control loop of period dt.
+
+``stepper = ctrl.discrete(dt)`` returns a :class:`DiscretePIDPBC`. A robot loop measures
+(q, qdot) at each tick :math:`t_k = k\\,dt`, calls ``tau = stepper.step(q, v)`` and holds tau
+until the next tick (zero-order hold). Each tick does what the engine's sampled-data mode
+(``simulate(..., control_period=dt)``) does at its ticks, on the same inputs:
+
+.. math::
+
+    y_{d,k} = k_a \\dot q_{a,k} + (k_a - k_u)\\, m_{aa}^{-1} m_{au}(q_{u,k})\\, \\dot q_{u,k}
+    \\quad\\text{(eq. yd1)},
+
+    z_{1,k} = z_{1,k-1} + \\tfrac{dt}{2}\\,(y_{d,k-1} + y_{d,k})
+    \\quad\\text{(Tustin rule for } \\dot z_1 = y_d\\text{, eq. pidcon1)},
+
+    K(q_{u,k})\\, u_k = -K_P y_{d,k} - K_I z_{1,k} - S(q_k, \\dot q_k), \\qquad
+    \\tau_k = u_k + \\nabla V_a(q_{a,k}) \\quad\\text{(eqs. bark, bark0, bfS, utau)},
+
+with :math:`z_{1,0}` of eq. z10 (``ctrl.initial_integrator(q_0)``) and no update at the first
+tick. With ``derivative="filtered"`` the filter of eq. appdif is updated by its Tustin
+discretisation, :math:`z_{2,k} = [(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})]/(1 + a)`,
+:math:`a = b\\,dt/2`. A set-point change (:meth:`DiscretePIDPBC.set_q_star`) makes z1 jump by
+``ctrl.integrator_jump`` at once; the torque changes at the next tick.
+
+**Its own Pinocchio data.** The stepper holds a private copy of the controller whose robot has
+its own ``pin.Data`` (a copy of the robot's), so steppers may run in different threads at the
+same time as each other and as the robot's own methods; a stepper pickles, so it can be sent
+to another process.
+
+**Saturation and anti-windup.** With ``torque_limits`` the torque is clipped to
+[lower, upper]. The PID-PBC's integrator is special: along the loop
+:math:`z_1 - k_a q_a - (k_a - k_u) V_N(q_u)` is constant (eq. z11), so z1 does not
+accumulate an error while the actuator saturates the way a classic PI integrator does; but
+its constant fixes the equilibrium (eq. z10), so any scheme that alters z1 for good would
+make the loop regulate to another point. The anti-windup here is therefore **conditional
+integration with resynchronisation** (``anti_windup="conditional"``, the default):
+
+- the integrator of the paper, :math:`z_1^{\\rm PID}`, is always updated by the Tustin rule;
+- if the torque it gives is within the limits, it is used as it is (the unsaturated law);
+- otherwise the applied integrator :math:`z_1` is integrated only if that does not drive a
+  saturated torque further out of its limits (it is frozen otherwise: clamping), and the
+  clipped torque is applied;
+- once the torque of :math:`z_1^{\\rm PID}` is back within the limits, :math:`z_1` equals it
+  again, so the equilibrium q* is kept exactly.
+
+Back-calculation was not chosen: it feeds :math:`\\tau_{sat} - \\tau` back through a fixed
+tracking gain, but the map from z1 to tau, :math:`-K(q_u)^{-1} K_I`, changes sign with the
+gains (the Sec. 6.2 gains give :math:`K < 0 < k_e`), so a fixed gain can wind up instead of
+down; clamping needs no gain, only the torques the law computes. ``anti_windup=None`` clips
+the torque and leaves z1 to the paper's integrator.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from . import _kernels
+from .errors import ConfigurationError
+
+__all__ = ["ANTI_WINDUP", "DT_RANGE", "DiscretePIDPBC"]
+
+#: Values of the ``anti_windup`` argument.
+ANTI_WINDUP = ("conditional", None)
+
+#: Smallest and largest control period accepted [s].
+DT_RANGE = (1e-6, 10.0)
+
+
+def _private_controller(ctrl: Any) -> Any:
+    """A shallow copy of ``ctrl`` whose robot has private copies of every ``pin.Data``."""
+    robot = copy.copy(ctrl.robot)
+    for name, value in list(vars(robot).items()):
+        if isinstance(value, pin.Data):
+            setattr(robot, name, value.copy())
+    clone = copy.copy(ctrl)
+    clone.robot = robot
+    return clone
+
+
+def _limits(torque_limits: Any, m: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lower, upper), each (m,), from None, a bound b (+-b), or a pair (lower, upper)."""
+    if torque_limits is None:
+        return None
+    what = (
+        f"torque_limits must be None, a positive bound b (scalar or ({m},)) meaning [-b, b], "
+        f"or a pair (lower, upper) of ({m},) arrays [N] or [N m]"
+    )
+    if isinstance(torque_limits, (str, bytes, bool, np.bool_)):
+        raise ConfigurationError(f"{what}; got {type(torque_limits).__name__} {torque_limits!r}")
+    try:
+        arr = np.asarray(torque_limits, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"{what}; got {torque_limits!r}") from exc
+    if arr.ndim == 0 or arr.shape == (m,):
+        hi = np.broadcast_to(arr, (m,)).copy()
+        lo = -hi
+    elif arr.shape == (2, m) or (arr.shape == (2,) and m == 1):
+        lo, hi = arr.reshape(2, m)[0].copy(), arr.reshape(2, m)[1].copy()
+    else:
+        raise ConfigurationError(f"{what}; got shape {arr.shape}")
+    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or not np.all(lo < hi):
+        raise ConfigurationError(f"{what}, with lower < upper and no NaN; got {torque_limits!r}")
+    if not (np.all(lo <= 0.0) and np.all(hi >= 0.0)):
+        raise ConfigurationError(
+            f"torque_limits must contain tau = 0 (lower <= 0 <= upper); got lower = {lo}, "
+            f"upper = {hi}"
+        )
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
+
+
+def _output_numpy(
+    M_upper: np.ndarray, idx: np.ndarray, v: np.ndarray, s: int, ka: float, ku: float
+) -> np.ndarray:
+    """y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u from the upper triangle crba fills."""
+    pa, pu = idx[s:], idx[:s]
+    sym = np.triu(M_upper) + np.triu(M_upper, 1).T
+    m_aa, m_au = sym[np.ix_(pa, pa)], sym[np.ix_(pa, pu)]
+    return (ka - ku) * np.linalg.solve(m_aa, m_au @ v[:s]) + ka * v[s:]
+
+
+_output_compiled = _output_numpy
+if _kernels.torque_exact_compiled is not None:  # pragma: no branch - numba installed
+    import numba
+
+    @numba.njit(cache=True)
+    def _output_nb(M_upper, idx, v, s, ka, ku):  # type: ignore[no-untyped-def]
+        # explicit loops (Gaussian elimination with partial pivoting on m_aa w = m_au v_u):
+        # at these sizes a BLAS or LAPACK call costs more than the arithmetic
+        n = idx.shape[0]
+        m = n - s
+        a = np.empty((m, m))
+        w = np.zeros(m)
+        for i in range(m):
+            pi = idx[s + i]
+            for j in range(m):
+                pj = idx[s + j]
+                a[i, j] = M_upper[min(pi, pj), max(pi, pj)]
+            for j in range(s):
+                pj = idx[j]
+                w[i] += M_upper[min(pi, pj), max(pi, pj)] * v[j]
+        for col in range(m):
+            p = col
+            for r in range(col + 1, m):
+                if abs(a[r, col]) > abs(a[p, col]):
+                    p = r
+            if p != col:
+                for j in range(m):
+                    a[col, j], a[p, j] = a[p, j], a[col, j]
+                w[col], w[p] = w[p], w[col]
+            for r in range(col + 1, m):
+                f = a[r, col] / a[col, col]
+                for j in range(col, m):
+                    a[r, j] -= f * a[col, j]
+                w[r] -= f * w[col]
+        for col in range(m - 1, -1, -1):
+            acc = w[col]
+            for j in range(col + 1, m):
+                acc -= a[col, j] * w[j]
+            w[col] = acc / a[col, col]
+        out = np.empty(m)
+        for i in range(m):
+            out[i] = (ka - ku) * w[i] + ka * v[s + i]
+        return out
+
+    _output_compiled = _output_nb
+
+
+class DiscretePIDPBC:
+    """Stateful sampled-data PID-PBC of Romero et al. 2018: ``tau = step(q, v)`` each tick.
+
+    Args:
+        controller: a :class:`~pidpbc_pin.controller.PIDPBC` (its set point is the first).
+        dt: control period [s], in ``DT_RANGE``.
+        torque_limits: None, a bound b (scalar or (m,)) meaning [-b, b], or a pair
+            (lower, upper) of (m,) arrays [N] or [N m].
+        anti_windup: ``"conditional"`` (clamping with resynchronisation, see the module) or
+            None (the torque is clipped, z1 is the paper's integrator).
+
+    The state is reset by :meth:`reset`; a stepper never reset takes the (q, v) of its first
+    :meth:`step` as the initial state (the engine's z1(0) from q0, z2(0) from (q0, v0)).
+
+    Attributes:
+        dt: the period [s].
+        ticks: number of steps since the last reset.
+        saturated: whether the last torque was clipped.
+        frozen: whether the last step held the applied integrator (anti-windup acting).
+    """
+
+    def __init__(
+        self,
+        controller: Any,
+        dt: Any,
+        *,
+        torque_limits: Any = None,
+        anti_windup: str | None = "conditional",
+    ) -> None:
+        from .controller import PIDPBC, _positive
+
+        if not isinstance(controller, PIDPBC):
+            raise ConfigurationError(
+                f"controller must be a pidpbc_pin.PIDPBC, got {type(controller).__name__}"
+            )
+        dt = _positive("dt", dt)
+        if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
+            raise ConfigurationError(
+                f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, "
+                f"{DT_RANGE[1]:g}] s"
+            )
+        if anti_windup not in ANTI_WINDUP or isinstance(anti_windup, bool):
+            raise ConfigurationError(
+                f"anti_windup must be 'conditional' or None, got {anti_windup!r}"
+            )
+        self.dt = dt
+        self.anti_windup = anti_windup
+        self._ctrl = _private_controller(controller)
+        robot = self._ctrl.robot
+        self._n, self._s, self._m = robot.n, robot.s, robot.m
+        self._limits = _limits(torque_limits, self._m)
+        self._fast = self._ctrl.derivative == "exact" and _kernels.torque_exact_compiled is not None
+        self._started = False
+        self.ticks = 0
+        self.saturated = False
+        self.frozen = False
+        self._z1 = np.zeros(self._m)
+        self._z1_pid = np.zeros(self._m)
+        self._z2: np.ndarray | None = None
+        self._y_prev: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ state
+    def __repr__(self) -> str:
+        lim = "none" if self._limits is None else f"[{self._limits[0]}, {self._limits[1]}]"
+        return (
+            f"DiscretePIDPBC({self._ctrl!r}, dt={self.dt:g}, torque_limits={lim}, "
+            f"anti_windup={self.anti_windup!r}, ticks={self.ticks})"
+        )
+
+    @property
+    def controller(self) -> Any:
+        """The (private copy of the) controller of the set point in force."""
+        return self._ctrl
+
+    @property
+    def q_star(self) -> np.ndarray:
+        """The set point in force (n,)."""
+        return self._ctrl.q_star
+
+    @property
+    def z1(self) -> np.ndarray:
+        """The applied integrator state (m,) (a copy)."""
+        return self._z1.copy()
+
+    @property
+    def z1_pid(self) -> np.ndarray:
+        """The paper's integrator (m,): equals :attr:`z1` unless anti-windup holds it."""
+        return self._z1_pid.copy()
+
+    @property
+    def z2(self) -> np.ndarray | None:
+        """The filter state (m,) of eq. appdif, or None for the exact derivative."""
+        return None if self._z2 is None else self._z2.copy()
+
+    @property
+    def torque_limits(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(lower, upper) (m,) each, or None."""
+        return self._limits
+
+    def reset(self, q0: Any, v0: Any = None, *, z1: Any = None, z2: Any = None) -> None:
+        """Start again from (q0, v0): z1 = ``initial_integrator(q0)`` (eq. z10) unless given,
+        z2 = ``initial_filter_state(q0, v0)`` (filtered derivative) unless given.
+
+        Args:
+            q0: configuration (n,) [m]/[rad]; v0: velocity (n,), default zero.
+            z1, z2: explicit initial states (m,) instead of the defaults.
+        """
+        from .controller import _state_vector
+
+        c = self._ctrl
+        robot = c.robot
+        q0 = _state_vector(robot, q0, "q0")
+        v0 = np.zeros(self._n) if v0 is None else _state_vector(robot, v0, "v0")
+        z1v = (
+            np.asarray(c.initial_integrator(q0), dtype=float)
+            if z1 is None
+            else _state_vector(robot, np.atleast_1d(z1) if _numeric(z1) else z1, "z1", self._m)
+        )
+        if c.derivative == "filtered":
+            z2v = (
+                np.asarray(c.initial_filter_state(q0, v0), dtype=float)
+                if z2 is None
+                else _state_vector(robot, np.atleast_1d(z2) if _numeric(z2) else z2, "z2", self._m)
+            )
+        elif z2 is not None:
+            raise ConfigurationError("z2 is only for derivative='filtered'")
+        else:
+            z2v = None
+        self._z1, self._z1_pid, self._z2 = z1v.copy(), z1v.copy(), z2v
+        self._y_prev = None
+        self._started = True
+        self.ticks = 0
+        self.saturated = self.frozen = False
+
+    def set_q_star(self, q_star: Any) -> np.ndarray:
+        """Change the set point now: z1 jumps by ``integrator_jump`` (returned, (m,)).
+
+        The new set point is validated (Prop. 2) as :meth:`PIDPBC.with_setpoint` does; this
+        costs milliseconds (a root search and quadratures of V_N), so call it outside the
+        time-critical part of a loop tick.
+        """
+        c = self._ctrl
+        jump = np.asarray(c.integrator_jump(q_star), dtype=float)
+        self._ctrl = c.with_setpoint(q_star)
+        self._z1 = self._z1 + jump
+        self._z1_pid = self._z1_pid + jump
+        return jump
+
+    # ------------------------------------------------------------------ one tick
+    def step(self, q: Any, v: Any) -> np.ndarray:
+        """The torque (m,) [N]/[N m] to hold until the next tick, for the measured (q, v).
+
+        Raises:
+            ConfigurationError: q or v not n finite numbers (the state is left unchanged).
+            GainError: K(q_u) singular at q (A5 fails there; the state is left unchanged).
+        """
+        q = self._vector(q, "q")
+        v = self._vector(v, "v")
+        if not self._started:
+            self.reset(q, v)
+        c = self._ctrl
+        terms = self._dynamics(q, v) if self._fast else None
+        y = self._output(terms, q, v)
+        h = 0.5 * self.dt
+        first = self._y_prev is None
+        z1_pid = self._z1_pid if first else self._z1_pid + h * (self._y_prev + y)
+        z2 = self._z2
+        if z2 is not None and not first:
+            a = 0.5 * c.filter_b * self.dt
+            z2 = ((1 - a) * z2 + a * (self._y_prev + y)) / (1 + a)
+        tau = self._law(terms, q, v, z1_pid, z2)
+        z1, frozen, saturated = z1_pid, False, False
+        if self._limits is not None:
+            lo, hi = self._limits
+            if np.any(tau < lo) or np.any(tau > hi):
+                saturated = True
+                if self.anti_windup == "conditional":
+                    z1, tau, frozen = self._clamp(terms, q, v, y, z2, first, tau)
+                tau = np.minimum(np.maximum(tau, lo), hi)
+        self._z1, self._z1_pid, self._z2, self._y_prev = z1, z1_pid, z2, y
+        self.saturated, self.frozen = saturated, frozen
+        self.ticks += 1
+        return tau
+
+    def _clamp(
+        self, terms: Any, q: np.ndarray, v: np.ndarray, y: np.ndarray, z2: Any, first: bool,
+        tau_pid: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Conditional integration of the applied z1 while the torque of the paper's
+        integrator is out of limits: (z1, unclipped tau, frozen)."""
+        lo, hi = self._limits  # type: ignore[misc]
+        if first:  # no integration at the first tick: z1 = z1_pid
+            return self._z1_pid, tau_pid, False
+        z1_new = self._z1 + 0.5 * self.dt * (self._y_prev + y)
+        tau_new = self._law(terms, q, v, z1_new, z2)
+        tau_old = self._law(terms, q, v, self._z1, z2)
+        outward = ((tau_new > hi) & (tau_new > tau_old)) | ((tau_new < lo) & (tau_new < tau_old))
+        if np.any(outward):
+            return self._z1.copy(), tau_old, True
+        return z1_new, tau_new, False
+
+    # ------------------------------------------------------------------ the law
+    def _vector(self, x: Any, what: str) -> np.ndarray:
+        if (
+            type(x) is np.ndarray
+            and x.dtype == np.float64
+            and x.shape == (self._n,)
+            and math.isfinite(x.dot(x))
+        ):
+            return x
+        from .controller import _state_vector
+
+        return _state_vector(self._ctrl.robot, x, what)
+
+    def _dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[Any, Any, Any, Any]:
+        """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
+        robot = self._ctrl.robot
+        model, data = robot.model, robot.data
+        qp = robot._configuration(q)
+        Mu = pin.crba(model, data, qp)
+        C = pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v))
+        gp = pin.computeGeneralizedGravity(model, data, qp)
+        spring = robot._k * (q - robot._rest) if robot._has_springs else self._ctrl._zero_n
+        return Mu, C, gp, spring
+
+    def _output(self, terms: Any, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """y_d (eq. yd1) at (q, v)."""
+        if terms is None:
+            return np.asarray(self._ctrl.y_d(q, v), dtype=float)
+        c = self._ctrl
+        return _output_compiled(terms[0], c.robot._idx, v, self._s, c.gains.ka, c.gains.ku)
+
+    def _kernel(self, terms: Any, v: np.ndarray, z1: np.ndarray) -> Any:
+        c = self._ctrl
+        Mu, C, gp, spring = terms
+        return _kernels.torque_exact_compiled(
+            Mu, C, gp, spring, c.robot._idx, v, z1, c._kparams, c._kgains
+        )
+
+    def _law(self, terms: Any, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: Any) -> Any:
+        """tau of eq. bark (or appdif) for the integrator value z1."""
+        c = self._ctrl
+        if terms is None:
+            return np.asarray(c.evaluate(q, v, z1, z2)[0], dtype=float)
+        tau, detK, _ = self._kernel(terms, v, z1)
+        c._check_det(q, detK)
+        return tau
+
+
+
+def _numeric(x: Any) -> bool:
+    return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
