@@ -27,7 +27,7 @@ from typing import IO, Any
 
 from .errors import ConfigurationError
 
-__all__ = ["atomic_write", "check_output_path"]
+__all__ = ["atomic_path", "atomic_write", "check_output_path"]
 
 _MODES = ("w", "wb")
 
@@ -163,6 +163,41 @@ def atomic_write(
         if f is None:  # the descriptor was never handed to a file object
             with contextlib.suppress(OSError):
                 os.close(fd)
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_path(path: Any, *, argument: str = "path", create_parents: bool = False) -> Iterator[str]:
+    """A temporary path beside ``path`` (same suffix) for writers that insist on a file name;
+    renamed onto ``path`` when the block succeeds, removed when it fails.
+
+    ::
+
+        with atomic_path("out/fig.png") as tmp:
+            some_library.write(tmp)
+    """
+    target = check_output_path(path, argument, create_parents=create_parents)
+    folder = os.path.dirname(os.path.abspath(target))
+    base = os.path.basename(target)
+    suffix = os.path.splitext(base)[1]
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{base}.", suffix=f".tmp{suffix}")
+    except OSError as exc:
+        raise ConfigurationError(
+            f"{argument} = {target!r}: cannot create a file in {folder!r} ({exc.strerror or exc})"
+        ) from exc
+    os.close(fd)
+    try:
+        try:
+            perms = os.stat(target).st_mode & 0o7777
+        except OSError:
+            perms = 0o666 & ~_umask()
+        os.chmod(tmp, perms)
+        yield tmp
+        os.replace(tmp, target)
+    except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise

@@ -11,7 +11,8 @@
 (``pidpbc check cart_pendulum_incline``). Exit codes: 0 success (``check``: in class),
 1 not in class (``check``'s verdict, or a robot that ``simulate`` cannot control because it
 fails an assumption) / simulation did not succeed, 2 bad input (the error's message on
-stderr, no traceback).
+stderr, no traceback), 130 interrupted by Ctrl-C (one line on stderr). Files are written to
+a temporary name and renamed when complete: an interrupted run never leaves a truncated one.
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from .errors import NotInClassError, PidPbcError
 __all__ = ["main"]
 
 EXIT_OK, EXIT_NOT_IN_CLASS, EXIT_BAD_INPUT = 0, 1, 2
+#: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
 
 
 class _Usage(PidPbcError, ValueError):
@@ -95,11 +98,15 @@ def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
 
 def _output_dir(path: str) -> Path:
     """Create the output directory before any work is done (bad input exits early)."""
+    if not path.strip():
+        raise _Usage(f"--out is empty ({path!r}); give an output directory")
     out = Path(path)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _Usage(f"cannot create the output directory {path!r}: {exc.strerror}") from exc
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise _Usage(f"the output directory {path!r} is not writable")
     return out
 
 
@@ -115,6 +122,10 @@ def _parse_gains(text: str) -> Any:
         key, val = (x.strip() for x in item.split("=", 1))
         if key not in ("ke", "ka", "ku", "KP", "KI", "KD"):
             raise _Usage(f"unknown gain {key!r} in --gains; expected ke, ka, ku, KP, KI, KD")
+        if key in values:
+            raise _Usage(f"gain {key} is given twice in --gains ({text!r}); give each once")
+        if not val:
+            raise _Usage(f"gain {key} has no value in --gains ({item.strip()!r}); give a number")
         try:
             values[key] = float(val)
         except ValueError as exc:
@@ -137,30 +148,48 @@ def _vector(values: Sequence[float] | None, n: int, what: str, default: Any = No
 
 
 def _write_outputs(traj: Any, out: Path, stem: str, progress: bool) -> list[Path]:
-    """Plots (PNG), the HTML animation and the trajectory (NPZ and CSV)."""
-    from .viz import meshcat as viz_meshcat
-    from .viz import plots
+    """The trajectory (NPZ and CSV) first, then the plots (PNG) and the HTML animation.
+
+    Every file goes to a temporary name and is renamed when complete, so an interrupted run
+    leaves no truncated file. A figure or animation that cannot be made (missing meshes,
+    no meshcat) is reported on one line of stderr; the data written stay.
+    """
+    from ._files import atomic_path
 
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    fig = plots.plot_trajectory(traj)
-    path = out / f"{stem}_trajectory.png"
-    plots.save_figure(fig, path)
-    written.append(path)
-    fig = plots.plot_lyapunov(traj)
-    path = out / f"{stem}_lyapunov.png"
-    plots.save_figure(fig, path)
-    written.append(path)
-    path = out / f"{stem}.html"
-    viz_meshcat.save_html(traj, path)
-    written.append(path)
-    path = out / f"{stem}.npz"
-    traj.save_npz(path)
-    written.append(path)
-    path = out / f"{stem}.csv"
-    traj.to_csv(path)
-    written.append(path)
+    for suffix, write in ((".npz", traj.save_npz), (".csv", traj.to_csv)):
+        path = out / f"{stem}{suffix}"
+        with atomic_path(path, argument="--out") as tmp:
+            write(tmp)
+        written.append(path)
+    try:
+        from .viz import plots
+
+        for name, plot in (("trajectory", plots.plot_trajectory), ("lyapunov", plots.plot_lyapunov)):
+            path = out / f"{stem}_{name}.png"
+            plots.save_figure(plot(traj), path)
+            written.append(path)
+    except (PidPbcError, ImportError) as exc:
+        _warn(f"no plots: {exc}")
+    try:
+        from .viz import meshcat as viz_meshcat
+
+        path = out / f"{stem}.html"
+        viz_meshcat.save_html(traj, path)
+        written.append(path)
+    except (PidPbcError, ImportError) as exc:
+        _warn(f"no HTML animation: {_one_line(exc)}")
     return written
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def _warn(message: str) -> None:
+    print(f"pidpbc: warning: {message}", file=sys.stderr)
 
 
 def _summary(traj: Any) -> str:
@@ -318,7 +347,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command; returns the exit code (0, 1 or 2)."""
+    """Run the command; returns the exit code (0, 1, 2, or 130 after Ctrl-C)."""
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:
+        print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -155,7 +155,9 @@ def _state_vector(robot: Robot, value: Any, name: str, size: int | None = None) 
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"{name} must be {expected}, got {value!r}") from exc
-    if np.asarray(value).dtype.kind == "b":
+    if np.asarray(value).dtype.kind == "b" or (
+        isinstance(value, (list, tuple)) and any(isinstance(x, (bool, np.bool_)) for x in value)
+    ):
         raise ConfigurationError(f"{name} must be {expected}, not bools, got {value!r}")
     return robot._check_vector(arr, name, size)
 

@@ -683,7 +683,8 @@ def save_html(
     Args:
         traj_or_robot: a :class:`~pidpbc_pin.simulate.Trajectory`, or a
             :class:`~pidpbc_pin.robot.Robot` together with ``q``.
-        path: HTML file to write (parent folders are created).
+        path: HTML file to write (parent folders are created; written to a temporary name
+            beside it and renamed when complete, so never left truncated).
         q: with a Robot: one configuration (n,) or a sequence (N, n), in (q_u, q_a) order
             [rad] / [m]; the zero configuration if omitted.
         t: with a Robot and a sequence q: its times (N,) [s]; default ``rate / fps`` apart.
@@ -705,6 +706,9 @@ def save_html(
     Returns:
         The path written, as a string.
     """
+    from .._files import atomic_write, check_output_path
+
+    path = check_output_path(path, "path", create_parents=True)  # checked before the work
     html = static_html(
         traj_or_robot,
         q,
@@ -719,11 +723,7 @@ def save_html(
         title=title,
         robot=robot,
     )
-    path = os.fspath(path)
-    parent = os.path.dirname(path)
-    if parent:
-        os.makedirs(parent, exist_ok=True)
-    with open(path, "w", encoding="utf-8") as f:
+    with atomic_write(path, "w", argument="path", create_parents=True) as f:
         f.write(html)
     return path
 

@@ -670,20 +670,51 @@ def save_figure(fig: Any, path: str | os.PathLike[str], *, dpi: float = 150, **k
     """Write a figure to ``path`` (format from the suffix: .png, .pdf, .svg...).
 
     Creates missing parent folders. The image is ``figsize * dpi`` pixels, e.g. 7 x 3.6 in
-    at 150 dpi gives 1050 x 540 px; pass ``bbox_inches="tight"`` to crop instead.
+    at 150 dpi gives 1050 x 540 px; pass ``bbox_inches="tight"`` to crop instead. The file
+    is written to a temporary name beside ``path`` and renamed when complete, so an
+    interrupted save never leaves a truncated image (:func:`pidpbc_pin._files.atomic_write`).
 
     Args:
         fig: a Figure from one of the ``plot_*`` functions (or any matplotlib Figure).
-        path: file to write.
+        path: file to write; a name without suffix gets matplotlib's default format's.
         dpi: resolution [dots per inch].
         **kwargs: passed to :meth:`matplotlib.figure.Figure.savefig`.
 
     Returns:
         The path written, as a string.
+
+    Raises:
+        ConfigurationError: ``fig`` is not a figure, ``path`` is empty, a folder, in a
+            folder that cannot be created or written, or names an unknown format.
     """
-    path = os.fspath(path)
-    parent = os.path.dirname(path)
-    if parent:
-        os.makedirs(parent, exist_ok=True)
-    fig.savefig(path, dpi=dpi, **kwargs)
+    from .._files import atomic_write, check_output_path
+
+    if not hasattr(fig, "savefig") or not hasattr(fig, "canvas"):
+        raise ConfigurationError(
+            f"fig must be a matplotlib Figure, got {type(fig).__name__} {fig!r:.60}"
+        )
+    dpi = _check_dpi(dpi)
+    path = check_output_path(path, "path", create_parents=True)
+    fmt = kwargs.pop("format", None) or os.path.splitext(path)[1][1:].lower()
+    if not fmt:
+        import matplotlib
+
+        fmt = str(matplotlib.rcParams["savefig.format"])
+        path = f"{path}.{fmt}"
+    supported = fig.canvas.get_supported_filetypes()
+    if fmt not in supported:
+        raise ConfigurationError(
+            f"path = {path!r}: unknown figure format {fmt!r}; accepted: "
+            + ", ".join(sorted(supported))
+        )
+    with atomic_write(path, "wb", argument="path") as f:
+        fig.savefig(f, dpi=dpi, format=fmt, **kwargs)
     return path
+
+
+def _check_dpi(dpi: Any) -> float:
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)):
+        raise ConfigurationError(f"dpi must be a positive number, got {type(dpi).__name__} {dpi!r}")
+    if not (np.isfinite(dpi) and 1 <= dpi <= 10_000):
+        raise ConfigurationError(f"dpi must be in [1, 10000], got {dpi!r}")
+    return float(dpi)

@@ -1,0 +1,320 @@
+"""The stepper for a control loop, ``ctrl.discrete(dt)``: the engine's sampled-data mode one
+tick at a time, its own Pinocchio data, saturation with anti-windup, bad input.
+
+The reference is ``simulate(ctrl, ..., control_period=dt)``: the (q, v) it recorded at its
+ticks are replayed through a stepper, which must return the torques the engine held, to
+``TOL_REPLAY``. The closed loops are the inclined cart-pendulum of Sec. 6.2 of Romero et al.
+2018 with the paper's gains, and the overhead crane (two actuated coordinates).
+"""
+
+from __future__ import annotations
+
+import math
+import pickle
+import threading
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import pidpbc_pin as pp
+from pidpbc_pin.discrete import DiscretePIDPBC
+from pidpbc_pin.errors import ConfigurationError, EquilibriumError, GainError
+
+PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
+Q0 = np.array([math.radians(20.0), -0.6])
+T = 0.01
+
+#: stepper vs engine on the same (q, v): |tau_step - tau_engine| / (1 + |tau_engine|)
+TOL_REPLAY = 1e-12
+#: final regulation error [rad], [m] of the saturated closed loop after 20 s
+TOL_FINAL = 1e-3
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return pp.load_model("cart_pendulum_incline")
+
+
+@pytest.fixture(scope="module")
+def ctrl(robot):
+    return pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
+
+
+def _ticks(traj, dt: float) -> list[int]:
+    """Rows of a sampled-data trajectory recorded at controller ticks, not t_final. A set-point
+    change records two samples at its instant; on a tick the second (after the jump and the
+    tick) holds the torque of the tick."""
+    rows = []
+    for k, t in enumerate(traj.t[:-1]):
+        on_tick = abs(t / dt - round(t / dt)) < 1e-6
+        if on_tick and traj.t[k + 1] != t:
+            rows.append(k)
+    return rows
+
+
+def _replay(stepper, traj, dt: float, setpoints=()) -> tuple[np.ndarray, np.ndarray, list]:
+    """Feed the engine's (q, v) at its ticks through the stepper: (tau, z1, rows)."""
+    pending = list(setpoints)
+    taus, z1s, rows = [], [], _ticks(traj, dt)
+    for k in rows:
+        while pending and pending[0][0] <= traj.t[k]:
+            stepper.set_q_star(pending.pop(0)[1])
+        taus.append(stepper.step(traj.q[k], traj.v[k]))
+        z1s.append(stepper.z1)
+    return np.array(taus), np.array(z1s), rows
+
+
+CASES = {
+    "exact": dict(model="cart_pendulum_incline", gains=PAPER_GAINS, q0=Q0,
+                  setpoints=[(0.705, [0.0, -0.3])], kw={}),
+    "filtered": dict(model="cart_pendulum_incline",
+                     gains=pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.0),
+                     q0=Q0, setpoints=[], kw={"derivative": "filtered",
+                                              "derivative_filter": (20.0, 20.0)}),
+    "no_cancellation": dict(model="cart_pendulum_incline", gains=PAPER_GAINS, q0=Q0,
+                            setpoints=[(0.5, [0.0, 0.2])], kw={"cancel_potential": False}),
+    "crane_m2": dict(model="overhead_crane", gains=CRANE_GAINS,
+                     q0=np.array([0.2, -0.1, 0.3, -0.2]), setpoints=[], kw={}),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_replay_matches_the_engines_sampled_data_mode(case):
+    spec = CASES[case]
+    robot = pp.load_model(spec["model"])
+    ctrl = pp.PIDPBC(robot, spec["gains"], np.zeros(robot.n), **spec["kw"])
+    t_final = 1.2
+    traj = pp.simulate(ctrl, spec["q0"], t_final=t_final, control_period=T,
+                       setpoints=[(t, q) for t, q in spec["setpoints"]],
+                       t_eval=np.linspace(0.0, t_final, 121))
+    assert traj.success, traj.message
+    stepper = ctrl.discrete(T)
+    stepper.reset(spec["q0"], np.zeros(robot.n))
+    taus, z1s, rows = _replay(stepper, traj, T, spec["setpoints"])
+    assert len(rows) == 120, (case, len(rows))
+    err = np.abs(taus - traj.tau[rows]) / (1.0 + np.abs(traj.tau[rows]))
+    assert err.max() <= TOL_REPLAY, (case, float(err.max()))
+    zerr = np.abs(z1s - traj.z1[rows]) / (1.0 + np.abs(traj.z1[rows]))
+    assert zerr.max() <= TOL_REPLAY, (case, float(zerr.max()))
+    assert stepper.ticks == 120
+
+
+def test_first_step_resets_at_its_own_state(ctrl):
+    auto, explicit = ctrl.discrete(T), ctrl.discrete(T)
+    v0 = np.array([0.1, -0.2])
+    explicit.reset(Q0, v0)
+    assert np.array_equal(auto.step(Q0, v0), explicit.step(Q0, v0))
+    np.testing.assert_array_equal(auto.z1, ctrl.initial_integrator(Q0))
+
+
+def test_reset_with_an_explicit_integrator(ctrl):
+    st = ctrl.discrete(T)
+    st.reset(Q0, z1=0.25)
+    np.testing.assert_array_equal(st.z1, [0.25])
+    tau = st.step(Q0, np.zeros(2))
+    np.testing.assert_allclose(tau, ctrl.torque(Q0, np.zeros(2), [0.25]), rtol=1e-13)
+
+
+def test_set_point_change_jumps_the_integrator(ctrl):
+    st = ctrl.discrete(T)
+    st.reset(Q0)
+    st.step(Q0, np.zeros(2))
+    before = st.z1
+    jump = st.set_q_star([0.0, -0.3])
+    np.testing.assert_allclose(jump, ctrl.integrator_jump([0.0, -0.3]), rtol=1e-13)
+    np.testing.assert_allclose(st.z1, before + jump, rtol=1e-13)
+    np.testing.assert_array_equal(st.q_star, [0.0, -0.3])
+    with pytest.raises(EquilibriumError, match="not an assignable equilibrium"):
+        st.set_q_star([0.3, 0.0])
+    np.testing.assert_array_equal(st.q_star, [0.0, -0.3])  # unchanged by the refusal
+    np.testing.assert_allclose(st.z1, before + jump, rtol=1e-13)
+
+
+# ---------------------------------------------------------------------------- own data
+def _motion(n_steps: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    qs = Q0 + 0.3 * rng.standard_normal((n_steps, 2))
+    vs = rng.standard_normal((n_steps, 2))
+    return qs, vs
+
+
+def _drive(stepper: DiscretePIDPBC, qs: np.ndarray, vs: np.ndarray) -> np.ndarray:
+    stepper.reset(qs[0], vs[0])
+    return np.array([stepper.step(q, v) for q, v in zip(qs, vs, strict=True)])
+
+
+def test_each_stepper_has_its_own_pinocchio_data(ctrl, robot):
+    a, b = ctrl.discrete(T), ctrl.discrete(T)
+    assert a.controller.robot.data is not robot.data
+    assert a.controller.robot.data is not b.controller.robot.data
+    assert a.controller.robot.model is robot.model  # the model is shared, read only
+
+
+def test_two_steppers_in_two_threads_match_serial(ctrl, robot):
+    inputs = [_motion(400, seed) for seed in (1, 2)]
+    serial = [_drive(ctrl.discrete(T), qs, vs) for qs, vs in inputs]
+    results: dict[int, np.ndarray] = {}
+    barrier = threading.Barrier(3)
+
+    def work(i: int) -> None:
+        st = ctrl.discrete(T)
+        barrier.wait()
+        results[i] = _drive(st, *inputs[i])
+
+    threads = [threading.Thread(target=work, args=(i,)) for i in range(2)]
+    for th in threads:
+        th.start()
+    barrier.wait()
+    rng = np.random.default_rng(3)
+    for _ in range(400):  # the robot's own data in use at the same time, from this thread
+        robot.mass_matrix(rng.uniform(-1, 1, 2))
+    for th in threads:
+        th.join(timeout=120)
+    for i in range(2):
+        np.testing.assert_array_equal(results[i], serial[i])
+
+
+def _drive_pickled(blob: bytes, qs: np.ndarray, vs: np.ndarray) -> np.ndarray:
+    return _drive(pickle.loads(blob), qs, vs)
+
+
+def test_a_stepper_sent_to_another_process_gives_the_same_torques(ctrl):
+    qs, vs = _motion(200, 4)
+    here = _drive(ctrl.discrete(T), qs, vs)
+    blob = pickle.dumps(ctrl.discrete(T))
+    with ProcessPoolExecutor(max_workers=1, mp_context=get_context("spawn")) as pool:
+        there = pool.submit(_drive_pickled, blob, qs, vs).result(timeout=300)
+    np.testing.assert_array_equal(there, here)
+
+
+# ---------------------------------------------------------------------------- saturation
+def _closed_loop(ctrl, robot, t_final: float, **kw) -> dict:
+    """The stepper on the Pinocchio plant: (q, v) at each tick, held torque integrated
+    accurately in between (solve_ivp), set point -0.3 m from 5 s on."""
+    st = ctrl.discrete(T, **kw)
+    q, v = Q0.copy(), np.zeros(2)
+    st.reset(q, v)
+    taus, frozen, sync = [], 0, []
+    for k in range(int(round(t_final / T))):
+        if k == 500:
+            st.set_q_star([0.0, -0.3])
+        z1_before = st.z1
+        tau = st.step(q, v)
+        taus.append(tau)
+        if st.frozen:
+            frozen += 1
+            np.testing.assert_array_equal(st.z1, z1_before)  # held, not integrated
+        if not st.saturated:
+            sync.append(np.array_equal(st.z1, st.z1_pid))
+
+        def rhs(t, x, tau=tau):
+            return np.concatenate([x[2:], robot.forward_dynamics(x[:2], x[2:], tau)])
+
+        sol = solve_ivp(rhs, (0.0, T), np.concatenate([q, v]), rtol=1e-10, atol=1e-12)
+        q, v = sol.y[:2, -1], sol.y[2:, -1]
+    return dict(q=q, q_star=st.q_star, tau=np.array(taus), frozen=frozen, sync=sync,
+                stepper=st)
+
+
+def test_limits_never_reached_change_nothing(ctrl):
+    qs, vs = _motion(200, 5)
+    free = _drive(ctrl.discrete(T), qs, vs)
+    wide = _drive(ctrl.discrete(T, torque_limits=1e6), qs, vs)
+    np.testing.assert_array_equal(wide, free)
+
+
+def test_saturation_clips_and_conditional_integration_keeps_the_equilibrium(ctrl, robot):
+    """5.5 N against a peak demand of 7.1 N: 25 saturated ticks; z1 is held on the ticks
+    where integrating would push the torque further out, and is the paper's integrator
+    again once the torque is back inside, so the loop still settles at q*."""
+    res = _closed_loop(ctrl, robot, 20.0, torque_limits=5.5)
+    assert np.all(np.abs(res["tau"]) <= 5.5)
+    assert np.sum(np.isclose(np.abs(res["tau"]), 5.5)) >= 10
+    assert res["frozen"] >= 1, "the anti-windup never acted in this scenario"
+    assert all(res["sync"]), "z1 differs from the paper's integrator outside saturation"
+    st = res["stepper"]
+    np.testing.assert_array_equal(st.z1, st.z1_pid)
+    assert np.max(np.abs(res["q"] - res["q_star"])) < TOL_FINAL, res["q"]
+    plain = _closed_loop(ctrl, robot, 20.0, torque_limits=5.5, anti_windup=None)
+    assert plain["frozen"] == 0 and all(plain["sync"])
+    assert np.max(np.abs(plain["q"] - plain["q_star"])) < TOL_FINAL
+
+
+def test_asymmetric_limits(ctrl):
+    qs, vs = _motion(100, 6)
+    tau = _drive(ctrl.discrete(T, torque_limits=([-0.5], [2.0])), qs, vs)
+    assert tau.min() >= -0.5 and tau.max() <= 2.0
+    assert np.isclose(tau.min(), -0.5) and np.isclose(tau.max(), 2.0)
+
+
+# ---------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize(
+    "dt, kw, message",
+    [
+        (0.0, {}, r"dt must be a finite positive number, got 0\.0"),
+        (-0.01, {}, r"dt must be a finite positive number"),
+        ("abc", {}, r"dt must be a positive real number, got str 'abc'"),
+        (True, {}, r"dt must be a positive real number, got bool True"),
+        (math.nan, {}, r"dt must be a finite positive number, got nan"),
+        (1e-9, {}, r"dt = 1e-09 s is outside the accepted range \[1e-06, 10\] s"),
+        (T, {"torque_limits": "abc"}, r"torque_limits must be None, a positive bound"),
+        (T, {"torque_limits": [1.0, 2.0, 3.0]}, r"torque_limits .* got shape \(3,\)"),
+        (T, {"torque_limits": ([1.0], [-1.0])}, r"lower < upper"),
+        (T, {"torque_limits": math.nan}, r"lower < upper and no NaN"),
+        (T, {"torque_limits": ([0.5], [1.0])}, r"must contain tau = 0"),
+        (T, {"anti_windup": "yes"}, r"anti_windup must be 'conditional' or None, got 'yes'"),
+        (T, {"anti_windup": True}, r"anti_windup must be 'conditional' or None, got True"),
+    ],
+)
+def test_bad_arguments_are_named(ctrl, dt, kw, message):
+    with pytest.raises(ConfigurationError, match=message):
+        ctrl.discrete(dt, **kw)
+
+
+def test_not_a_controller():
+    with pytest.raises(ConfigurationError, match="controller must be a pidpbc_pin.PIDPBC"):
+        DiscretePIDPBC(None, T)
+
+
+@pytest.mark.parametrize(
+    "q, v, message",
+    [
+        ("0 0", [0.0, 0.0], r"q must be 2 finite numbers .* got str '0 0'"),
+        ([0.0, math.nan], [0.0, 0.0], r"q has non-finite entries \(NaN or inf\) at cart"),
+        ([0.0, 0.0], [0.0], r"v has shape \(1,\); expected \(2,\)"),
+        ([0.0, 0.0], [[0.0, 0.0], [0.0, 0.0]], r"v has shape \(2, 2\)"),
+        ([0.0, True], [0.0, 0.0], r"q must be 2 finite numbers"),
+        ([10**400, 0.0], [0.0, 0.0], r"q must be 2 finite numbers"),
+    ],
+)
+def test_bad_measurements_leave_the_state_unchanged(ctrl, q, v, message):
+    st = ctrl.discrete(T)
+    st.reset(Q0)
+    st.step(Q0, np.zeros(2))
+    z1, ticks = st.z1, st.ticks
+    with pytest.raises(ConfigurationError, match=message):
+        st.step(q, v)
+    np.testing.assert_array_equal(st.z1, z1)
+    assert st.ticks == ticks
+
+
+def test_singular_gain_is_a_gain_error_and_leaves_the_state_unchanged(robot):
+    """KD chosen so that det K(q_u) = 0 at q_u = 0.5 rad: K = ke + KD * gamma(q_u)."""
+    ctrl0 = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
+    q_bad = np.array([0.5, 0.0])
+    k_minus_ke = (ctrl0.nonlinear_gain(q_bad)[0, 0] - PAPER_GAINS.ke) / PAPER_GAINS.KD
+    kd = -PAPER_GAINS.ke / k_minus_ke
+    gains = PAPER_GAINS.replace(KD=kd)
+    c = pp.PIDPBC(robot, gains, np.zeros(2), check_class=False)
+    assert abs(c.det_gain(q_bad)) < 1e-9
+    st = c.discrete(T)
+    st.reset(Q0)
+    st.step(np.zeros(2), np.zeros(2))
+    z1 = st.z1
+    with pytest.raises(GainError, match="K\\(q_u\\) is singular"):
+        st.step(q_bad, np.zeros(2))
+    np.testing.assert_array_equal(st.z1, z1)
