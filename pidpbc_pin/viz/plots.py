@@ -714,7 +714,9 @@ def save_figure(fig: Any, path: str | os.PathLike[str], *, dpi: float = 150, **k
 
 def _check_dpi(dpi: Any) -> float:
     if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)):
-        raise ConfigurationError(f"dpi must be a positive number, got {type(dpi).__name__} {dpi!r}")
-    if not (np.isfinite(dpi) and 1 <= dpi <= 10_000):
+        raise ConfigurationError(
+            f"dpi must be a positive number, got {type(dpi).__name__} {dpi!r}"
+        )
+    if not 1 <= dpi <= 10_000:  # also refuses NaN
         raise ConfigurationError(f"dpi must be in [1, 10000], got {dpi!r}")
     return float(dpi)
