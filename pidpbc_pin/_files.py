@@ -44,6 +44,15 @@ def _umask() -> int:
     return mask  # pragma: no cover
 
 
+def _permissions(target: str) -> int:
+    """Mode for a new file at ``target``: that of the file it replaces, else what a plain
+    ``open`` would give (0o666 & ~umask)."""
+    try:
+        return os.stat(target).st_mode & 0o7777
+    except OSError:
+        return 0o666 & ~_umask()
+
+
 def check_output_path(
     path: Any, argument: str = "path", *, create_parents: bool = False
 ) -> str:
@@ -145,11 +154,7 @@ def atomic_write(
         ) from exc
     f: IO[Any] | None = None
     try:
-        try:
-            perms = os.stat(target).st_mode & 0o7777
-        except OSError:
-            perms = 0o666 & ~_umask()
-        os.chmod(tmp, perms)
+        os.chmod(tmp, _permissions(target))
         if mode == "wb":
             f = os.fdopen(fd, "wb")
         else:
@@ -169,7 +174,9 @@ def atomic_write(
 
 
 @contextlib.contextmanager
-def atomic_path(path: Any, *, argument: str = "path", create_parents: bool = False) -> Iterator[str]:
+def atomic_path(
+    path: Any, *, argument: str = "path", create_parents: bool = False
+) -> Iterator[str]:
     """A temporary path beside ``path`` (same suffix) for writers that insist on a file name;
     renamed onto ``path`` when the block succeeds, removed when it fails.
 
@@ -190,11 +197,7 @@ def atomic_path(path: Any, *, argument: str = "path", create_parents: bool = Fal
         ) from exc
     os.close(fd)
     try:
-        try:
-            perms = os.stat(target).st_mode & 0o7777
-        except OSError:
-            perms = 0o666 & ~_umask()
-        os.chmod(tmp, perms)
+        os.chmod(tmp, _permissions(target))
         yield tmp
         os.replace(tmp, target)
     except BaseException:

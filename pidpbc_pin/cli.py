@@ -166,7 +166,8 @@ def _write_outputs(traj: Any, out: Path, stem: str, progress: bool) -> list[Path
     try:
         from .viz import plots
 
-        for name, plot in (("trajectory", plots.plot_trajectory), ("lyapunov", plots.plot_lyapunov)):
+        figures = (("trajectory", plots.plot_trajectory), ("lyapunov", plots.plot_lyapunov))
+        for name, plot in figures:
             path = out / f"{stem}_{name}.png"
             plots.save_figure(plot(traj), path)
             written.append(path)

@@ -178,7 +178,7 @@ def test_unwritable_folder(tmp_path):
         os.chmod(ro, 0o700)
 
 
-# ---------------------------------------------------------------------------- save_figure / save_html
+# ---------------------------------------------------------------------------- viz save_*
 @pytest.fixture(scope="module")
 def traj():
     robot = pp.load_model("cart_pendulum_incline")
