@@ -22,6 +22,7 @@ from .errors import (
     NotInClassError,
     PidPbcError,
     SimulationError,
+    TrajectoryFileError,
     URDFError,
 )
 from .robot import Robot, Spring
@@ -63,6 +64,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "SimulationError",
     "Spring",
     "Trajectory",
+    "TrajectoryFileError",
     "URDFError",
     "__version__",
     "bundled_models",

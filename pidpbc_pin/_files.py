@@ -27,7 +27,7 @@ from typing import IO, Any
 
 from .errors import ConfigurationError
 
-__all__ = ["atomic_path", "atomic_write", "check_output_path"]
+__all__ = ["atomic_path", "atomic_write", "check_output_path", "read_npz"]
 
 _MODES = ("w", "wb")
 
@@ -204,3 +204,55 @@ def atomic_path(
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+
+
+@contextlib.contextmanager
+def read_npz(
+    path: Any, argument: str = "path", *, required: tuple[str, ...] = ()
+) -> Iterator[tuple[Any, Any]]:
+    """Open an ``.npz`` archive for reading: ``(archive, fail)``, where ``fail(reason)``
+    builds the :class:`~pidpbc_pin.errors.TrajectoryFileError` to raise.
+
+    A missing file, a file that is not a zip archive, a truncated or corrupt archive, one
+    holding pickled objects, or one without the ``required`` members raises
+    ``TrajectoryFileError`` naming the file and the reason (never ``BadZipFile``,
+    ``EOFError``, ``KeyError``...).
+    """
+    import zipfile
+    import zlib
+
+    import numpy as np
+
+    from .errors import TrajectoryFileError
+
+    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
+        raise ConfigurationError(
+            f"{argument} must be a file path (str or os.PathLike), got {type(path).__name__} "
+            f"{path!r}"
+        )
+    text = os.fspath(path)
+
+    def fail(reason: str) -> TrajectoryFileError:
+        return TrajectoryFileError(str(text), reason)
+
+    broken = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+    if not os.path.isfile(text):
+        raise fail("no such file" if not os.path.exists(text) else "not a file")
+    try:
+        archive = np.load(text, allow_pickle=False)
+    except broken as exc:
+        raise fail(f"not an .npz archive ({exc})") from exc
+    if not isinstance(archive, np.lib.npyio.NpzFile):
+        raise fail("a single .npy array, not an .npz archive")
+    with archive:
+        missing = [k for k in required if k not in archive.files]
+        if missing:
+            raise fail(
+                "not written by Trajectory.save_npz: no member " + ", ".join(map(repr, missing))
+            )
+        try:
+            yield archive, fail
+        except broken as exc:
+            if isinstance(exc, ValueError) and "allow_pickle" in str(exc):
+                raise fail("it holds pickled Python objects, which are not loaded") from exc
+            raise fail(f"truncated or corrupt archive ({type(exc).__name__}: {exc})") from exc

@@ -53,6 +53,9 @@ class _Progress:
     """A one-line progress bar on stderr for long simulations (silent when stderr is not a
     terminal, so that logs and pipes get no carriage-return noise)."""
 
+    #: a bar is drawn and its line not ended (a message after it starts a new line)
+    open_line = False
+
     def __init__(self, label: str, enabled: bool) -> None:
         self.label = label
         self.enabled = enabled and sys.stderr.isatty()
@@ -68,6 +71,7 @@ class _Progress:
         self._last = pct
         width = 30
         bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
+        _Progress.open_line = pct != 100  # set first: a Ctrl-C may land right after the write
         sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% t = {t:6.2f} s")
         if pct == 100:
             sys.stderr.write("\n")
@@ -352,8 +356,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _run(argv)
     except KeyboardInterrupt:
-        print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
+    except SystemError as exc:
+        # Ctrl-C inside compiled code (the Numba torque kernel) surfaces as a SystemError
+        # ("returned a result with an exception set") caused by the KeyboardInterrupt
+        if not _caused_by_interrupt(exc):
+            raise
+        return _interrupted()
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
+def _interrupted() -> int:
+    if _Progress.open_line:  # end the progress bar's line first
+        sys.stderr.write("\n")
+    print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 def _run(argv: Sequence[str] | None) -> int:

@@ -19,6 +19,7 @@ __all__ = [
     "NotInClassError",
     "PidPbcError",
     "SimulationError",
+    "TrajectoryFileError",
     "URDFError",
 ]
 
@@ -152,3 +153,17 @@ class EquilibriumError(PidPbcError, ValueError):
 
 class SimulationError(PidPbcError, RuntimeError):
     """A closed-loop simulation cannot be started or run."""
+
+
+class TrajectoryFileError(ConfigurationError):
+    """A file given to ``Trajectory.load_npz`` is missing, truncated, or not a trajectory.
+
+    Attributes:
+        path: the file.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path = path
+        self.reason = reason
+        super().__init__(f"cannot read a trajectory from {path!r}: {reason}")

@@ -239,32 +239,68 @@ def test_save_html_into_an_impossible_folder_fails_before_the_work(tmp_path, tra
 
 
 # ---------------------------------------------------------------------------- the CLI
+def console_command() -> list[str]:
+    """The installed ``pidpbc`` script next to this interpreter, else ``python -m``."""
+    script = Path(sys.executable).with_name("pidpbc")
+    if script.is_file() and os.access(script, os.X_OK):
+        return [str(script)]
+    return [sys.executable, "-m", "pidpbc_pin.cli"]
+
+
+def _read_until(fd: int, marker: bytes, timeout: float) -> bytes:
+    """Bytes from a pty until ``marker`` shows (or the timeout, or the end)."""
+    import select
+
+    got = b""
+    end = time.monotonic() + timeout
+    while marker not in got and time.monotonic() < end:
+        ready, _, _ = select.select([fd], [], [], 0.5)
+        if ready:
+            try:
+                chunk = os.read(fd, 4096)
+            except OSError:  # the child closed its side
+                break
+            if not chunk:
+                break
+            got += chunk
+    return got
+
+
+@pytest.mark.skipif(os.name != "posix", reason="needs a pseudo-terminal and SIGINT")
 def test_ctrl_c_ends_pidpbc_simulate_with_130_and_one_line(tmp_path):
-    """SIGINT to a running ``pidpbc simulate`` (a 10^4 s run, minutes long): exit 130, one
-    line on stderr, no traceback, no truncated or temporary file in the output folder."""
+    """SIGINT to ``pidpbc simulate`` in a terminal, once its progress bar shows the run has
+    started (a 10^4 s run, minutes long): exit 130, the bar's line ended, one line of
+    message, no traceback, no truncated or temporary file in the output folder."""
+    import pty
+
     out = tmp_path / "out"
-    code = (
-        "import sys, pidpbc_pin.cli as c; print('ready', flush=True); "
-        "sys.exit(c.main(sys.argv[1:]))"
-    )
     argv = ["simulate", "cart_pendulum_incline", "--gains", "ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1",
-            "--q-star", "0", "0", "--q0", "0.3", "-0.6", "--t-final", "10000", "--quiet",
-            "--out", str(out)]
-    proc = subprocess.Popen([sys.executable, "-c", code, *argv], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+            "--q-star", "0", "0", "--q0", "0.3", "-0.6", "--t-final", "10000", "--out", str(out)]
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        console_command() + argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+        stderr=slave, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    os.close(slave)
     try:
-        assert proc.stdout.readline().strip() == "ready"
-        time.sleep(3.0)  # inside main: loading, checking, simulating
-        assert proc.poll() is None, proc.communicate()
+        seen = _read_until(master, b"simulate [", timeout=240)
+        assert b"simulate [" in seen, seen
+        assert proc.poll() is None
         proc.send_signal(signal.SIGINT)
-        stdout, stderr = proc.communicate(timeout=60)
+        proc.wait(timeout=60)
+        seen += _read_until(master, b"complete", timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
+        os.close(master)
+    stderr = seen.decode("utf-8", "replace").replace("\r\n", "\n")
     assert proc.returncode == 130, (proc.returncode, stderr)
-    assert "Traceback" not in stderr and stderr.count("\n") == 1, stderr
-    assert re.match(r"pidpbc: interrupted \(Ctrl-C\)", stderr), stderr
-    assert out.is_dir() and list(out.iterdir()) == [], "no partial output expected"
+    assert "Traceback" not in stderr, stderr
+    last = stderr.rstrip("\n").split("\n")[-1]
+    assert re.fullmatch(r"pidpbc: interrupted \(Ctrl-C\); files already written are complete",
+                        last), stderr
+    assert stderr.count("pidpbc:") == 1, stderr
+    assert out.is_dir() and list(out.iterdir()) == [], "no output expected before the end"
 
 
 def test_simulate_writes_data_first_and_reports_a_missing_mesh_on_one_line(tmp_path):
@@ -299,3 +335,89 @@ def test_simulate_writes_data_first_and_reports_a_missing_mesh_on_one_line(tmp_p
         assert "missing.stl" in lines[0]
     traj = pp.Trajectory.load_npz(out / "cart_pole.npz")
     assert traj.success and traj.t[-1] == pytest.approx(0.2)
+
+
+# ---------------------------------------------------------------------------- Trajectory files
+def _corrupt_member(data: bytes) -> bytes:
+    """The archive with bytes flipped inside the compressed data of its first big member
+    (the central directory intact, so it still opens as a zip)."""
+    buf = bytearray(data)
+    for i in range(200, 260):
+        buf[i] ^= 0xFF
+    return bytes(buf)
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda good, d: good[: len(good) // 2],
+         r"not an \.npz archive \(File is not a zip file\)"),
+        (lambda good, d: good[:100], r"not an \.npz archive"),
+        (lambda good, d: b"", r"not an \.npz archive"),
+        (lambda good, d: b"t,q\n0,1\n", r"not an \.npz archive"),
+        (lambda good, d: _corrupt_member(good), r"truncated or corrupt archive"),
+        ("foreign", r"not written by Trajectory.save_npz: no member 't', 'q'"),
+        ("npy", r"a single \.npy array, not an \.npz archive"),
+        ("pickled", r"it holds pickled Python objects, which are not loaded"),
+        ("shapes", r"member 'v' has shape \(3, 2\); expected \(11, 2\)|has shape"),
+        ("missing", r"no such file"),
+        ("folder", r"not a file"),
+    ],
+)
+def test_load_npz_refuses_truncated_and_foreign_files(tmp_path, traj, make, message):
+    good_path = tmp_path / "good.npz"
+    traj.save_npz(good_path)
+    good = good_path.read_bytes()
+    bad = tmp_path / "bad.npz"
+    if make == "foreign":
+        np.savez(bad, weights=np.ones(3))
+    elif make == "npy":
+        np.save(tmp_path / "bad.npy", np.ones(3))
+        os.replace(tmp_path / "bad.npy", bad)
+    elif make in ("pickled", "shapes"):
+        with np.load(good_path) as f:
+            members = {k: f[k] for k in f.files}
+        if make == "pickled":
+            members["t"] = np.array([{"a": 1}] * len(members["t"]), dtype=object)
+        else:
+            members["v"] = members["v"][:3]
+        np.savez(bad, **members)
+    elif make == "missing":
+        pass
+    elif make == "folder":
+        bad.mkdir()
+    else:
+        bad.write_bytes(make(good, tmp_path))
+    with pytest.raises(pp.TrajectoryFileError, match=message) as info:
+        pp.Trajectory.load_npz(bad)
+    assert isinstance(info.value, ConfigurationError) and info.value.path == str(bad)
+
+
+def test_save_npz_is_atomic_and_round_trips(tmp_path, traj):
+    path = tmp_path / "run.npz"
+    traj.save_npz(path)
+    first = path.read_bytes()
+    traj.save_npz(path)  # replaced whole, never appended to
+    assert path.read_bytes() == first
+    back = pp.Trajectory.load_npz(path)
+    np.testing.assert_array_equal(back.q, traj.q)
+    np.testing.assert_array_equal(back.tau, traj.tau)
+    traj.save_npz(tmp_path / "plain")  # numpy's rule: .npz appended
+    assert (tmp_path / "plain.npz").is_file()
+    assert _leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("method", ["save_npz", "to_csv"])
+@pytest.mark.parametrize(
+    "where, message",
+    [
+        ("missing/run.x", r"the folder '.*missing' does not exist"),
+        ("a_file/run.x", r"is a file, not a folder"),
+        ("", r"path is empty"),
+    ],
+)
+def test_trajectory_files_into_bad_folders(tmp_path, traj, method, where, message):
+    (tmp_path / "a_file").write_text("x", encoding="utf-8")
+    path = str(tmp_path / where) if where else ""
+    with pytest.raises(ConfigurationError, match=message):
+        getattr(traj, method)(path)

@@ -403,7 +403,21 @@ class Trajectory:
 
     # ------------------------------------------------------------------ files
     def save_npz(self, path: str | os.PathLike[str]) -> None:
-        """Write every array and the metadata to a compressed ``.npz`` file."""
+        """Write every array and the metadata to a compressed ``.npz`` file.
+
+        ``.npz`` is appended to a name without it (as :func:`numpy.savez` does). The file is
+        written to a temporary name beside it and renamed when complete, so an interrupted
+        save never leaves a truncated file (:func:`pidpbc_pin._files.atomic_write`).
+
+        Raises:
+            ConfigurationError: ``path`` empty, a folder, or in a missing or unwritable
+                folder (checked before writing).
+        """
+        from .._files import atomic_write, check_output_path
+
+        path = check_output_path(path, "path")
+        if not path.endswith(".npz"):
+            path += ".npz"
         arrays = {n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None}
         meta = {
             "status": np.array(self.status),
@@ -420,13 +434,22 @@ class Trajectory:
             "plant_name": np.array(self.plant_name),
             "engine": np.array(self.engine),
         }
-        np.savez_compressed(path, **arrays, **meta)
+        with atomic_write(path, "wb", argument="path") as f:
+            np.savez_compressed(f, **arrays, **meta)
 
     @classmethod
     def load_npz(cls, path: str | os.PathLike[str]) -> Trajectory:
-        """Read a file written by :meth:`save_npz` (the controller is not stored: ``None``)."""
-        with np.load(path, allow_pickle=False) as f:
+        """Read a file written by :meth:`save_npz` (the controller is not stored: ``None``).
+
+        Raises:
+            TrajectoryFileError: the file is missing, not an ``.npz`` archive, truncated,
+                or an archive of something else (keys or shapes not those of a trajectory).
+        """
+        from .._files import read_npz
+
+        with read_npz(path, "path", required=_NPZ_REQUIRED) as (f, fail):
             kw: dict[str, Any] = {n: (f[n] if n in f else None) for n in cls._ARRAYS}
+            _check_npz_shapes(kw, fail)
             cp = float(f["control_period"])
             return cls(
                 **kw,
@@ -476,12 +499,35 @@ class Trajectory:
     def to_csv(self, path: str | os.PathLike[str]) -> None:
         """Write the samples as CSV, one row per sample, header ``t, q[joint], ...``.
 
-        Values are written with 17 significant digits (float64 round trip).
+        Values are written with 17 significant digits (float64 round trip). The file is
+        written to a temporary name beside ``path`` and renamed when complete.
         """
+        from .._files import atomic_write
+
         cols = self.columns()
-        with open(path, "w", newline="", encoding="utf-8") as f:
+        with atomic_write(path, "w", argument="path", newline="") as f:
             w = csv.writer(f)
             w.writerow(cols)
             data = np.column_stack(list(cols.values()))
             for row in data:
                 w.writerow([repr(float(x)) for x in row])
+
+
+#: Members every file of :meth:`Trajectory.save_npz` holds.
+_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", "status", "message", "coordinate_names",
+                 "robot_name", "setpoint_times", "control_period", "form", "nfev", "wall_time")
+
+
+def _check_npz_shapes(kw: dict[str, Any], fail: Callable[[str], Exception]) -> None:
+    """Shapes of a loaded trajectory: t (N,), q, v, qdd, q_star (N, n), the rest (N, ...)."""
+    t, q = kw["t"], kw["q"]
+    if t.ndim != 1 or q.ndim != 2 or q.shape[0] != t.shape[0]:
+        raise fail(f"t has shape {t.shape} and q {q.shape}; expected (N,) and (N, n)")
+    for name, arr in kw.items():
+        if arr is None or name == "t":
+            continue
+        if arr.dtype.kind not in "fiub" or arr.ndim == 0 or arr.shape[0] != t.shape[0]:
+            raise fail(f"member {name!r} has shape {arr.shape} and dtype {arr.dtype}; "
+                       f"expected {t.shape[0]} rows of numbers")
+        if name in ("v", "qdd", "q_star") and arr.shape != q.shape:
+            raise fail(f"member {name!r} has shape {arr.shape}; expected {q.shape}")
