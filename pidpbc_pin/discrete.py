@@ -116,13 +116,17 @@ def _limits(torque_limits: Any, m: int) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def _output_numpy(
-    M_upper: np.ndarray, idx: np.ndarray, v: np.ndarray, s: int, ka: float, ku: float
-) -> np.ndarray:
-    """y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u from the upper triangle crba fills."""
+    M_upper: np.ndarray, idx: np.ndarray, v: np.ndarray, s: int, ka: float, ku: float,
+    z1: np.ndarray, y_prev: np.ndarray, h: float, first: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(y_d, z1 after the Tustin step) from the upper triangle crba fills:
+    y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u, z1 + h (y_prev + y_d) (z1 at the first tick).
+    """
     pa, pu = idx[s:], idx[:s]
     sym = np.triu(M_upper) + np.triu(M_upper, 1).T
     m_aa, m_au = sym[np.ix_(pa, pa)], sym[np.ix_(pa, pu)]
-    return (ka - ku) * np.linalg.solve(m_aa, m_au @ v[:s]) + ka * v[s:]
+    y = (ka - ku) * np.linalg.solve(m_aa, m_au @ v[:s]) + ka * v[s:]
+    return y, (z1.copy() if first else z1 + h * (y_prev + y))
 
 
 _output_compiled = _output_numpy
@@ -130,7 +134,7 @@ if _kernels.torque_exact_compiled is not None:  # pragma: no branch - numba inst
     import numba
 
     @numba.njit(cache=True)
-    def _output_nb(M_upper, idx, v, s, ka, ku):  # type: ignore[no-untyped-def]
+    def _output_nb(M_upper, idx, v, s, ka, ku, z1, y_prev, h, first):  # type: ignore[no-untyped-def]
         # explicit loops (Gaussian elimination with partial pivoting on m_aa w = m_au v_u):
         # at these sizes a BLAS or LAPACK call costs more than the arithmetic
         n = idx.shape[0]
@@ -165,9 +169,11 @@ if _kernels.torque_exact_compiled is not None:  # pragma: no branch - numba inst
                 acc -= a[col, j] * w[j]
             w[col] = acc / a[col, col]
         out = np.empty(m)
+        z1_new = np.empty(m)
         for i in range(m):
             out[i] = (ka - ku) * w[i] + ka * v[s + i]
-        return out
+            z1_new[i] = z1[i] if first else z1[i] + h * (y_prev[i] + out[i])
+        return out, z1_new
 
     _output_compiled = _output_nb
 
@@ -334,10 +340,8 @@ class DiscretePIDPBC:
             self.reset(q, v)
         c = self._ctrl
         terms = self._dynamics(q, v) if self._fast else None
-        y = self._output(terms, q, v)
-        h = 0.5 * self.dt
         first = self._y_prev is None
-        z1_pid = self._z1_pid if first else self._z1_pid + h * (self._y_prev + y)
+        y, z1_pid = self._advance(terms, q, v, first)
         z2 = self._z2
         if z2 is not None and not first:
             a = 0.5 * c.filter_b * self.dt
@@ -397,12 +401,18 @@ class DiscretePIDPBC:
         spring = robot._k * (q - robot._rest) if robot._has_springs else self._ctrl._zero_n
         return Mu, C, gp, spring
 
-    def _output(self, terms: Any, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """y_d (eq. yd1) at (q, v)."""
+    def _advance(
+        self, terms: Any, q: np.ndarray, v: np.ndarray, first: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(y_d at (q, v), eq. yd1; the paper's integrator after the Tustin step)."""
+        h = 0.5 * self.dt
+        y_prev = self._z1_pid if first else self._y_prev  # (unused at the first tick)
         if terms is None:
-            return np.asarray(self._ctrl.y_d(q, v), dtype=float)
+            y = np.asarray(self._ctrl.y_d(q, v), dtype=float)
+            return y, (self._z1_pid.copy() if first else self._z1_pid + h * (y_prev + y))
         c = self._ctrl
-        return _output_compiled(terms[0], c.robot._idx, v, self._s, c.gains.ka, c.gains.ku)
+        return _output_compiled(terms[0], c.robot._idx, v, self._s, c.gains.ka, c.gains.ku,
+                                self._z1_pid, y_prev, h, first)
 
     def _kernel(self, terms: Any, v: np.ndarray, z1: np.ndarray) -> Any:
         c = self._ctrl

@@ -318,3 +318,37 @@ def test_singular_gain_is_a_gain_error_and_leaves_the_state_unchanged(robot):
     with pytest.raises(GainError, match="K\\(q_u\\) is singular"):
         st.step(q_bad, np.zeros(2))
     np.testing.assert_array_equal(st.z1, z1)
+
+
+# ---------------------------------------------------------------------------- the example
+def _example():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "hardware_loop.py"
+    spec = importlib.util.spec_from_file_location("hardware_loop", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_example_hardware_loop_regulates_on_the_pinocchio_plant(capsys):
+    ex = _example()
+    assert ex.main(["--t-final", "10"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("plant pinocchio: 1000 ticks of 10 ms"), out
+    res = ex.run("pinocchio", 10.0)
+    assert np.max(np.abs(res["error"])) < TOL_FINAL, res
+    assert res["peak"] <= ex.TORQUE_LIMIT and res["saturated"] > 0
+
+
+def test_example_hardware_loop_on_mujoco_agrees_with_pinocchio():
+    pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
+    try:
+        import pidpbc_pin.simulation.mujoco  # noqa: F401
+    except ImportError as exc:
+        pytest.skip(f"the MuJoCo plant is not in this build: {exc}")
+    ex = _example()
+    pin_run, mj_run = ex.run("pinocchio", 10.0), ex.run("mujoco", 10.0)
+    assert np.max(np.abs(mj_run["error"])) < TOL_FINAL, mj_run
+    np.testing.assert_allclose(mj_run["error"], pin_run["error"], atol=1e-5)

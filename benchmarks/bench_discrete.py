@@ -1,0 +1,90 @@
+"""Cost of one tick of the control-loop stepper ``ctrl.discrete(dt).step(q, v)``.
+
+On the inclined cart-pendulum (2 DOF) of Sec. 6.2 of Romero et al. 2018 with the paper's
+gains, and on the overhead crane (4 DOF, 2 actuated), the script measures in one run, each as
+the minimum over ``--repeats`` repeats of ``timeit`` (robust to other processes):
+
+1. **step**: one ``stepper.step(q, v)`` (Tustin update of z1 and the torque of eq. bark) at a
+   state of a transient; aim <= 10 us at 2 DOF;
+2. **Pinocchio**: the calls a tick rests on, at the same state and on the stepper's own data:
+   ``pin.crba``, ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity``;
+3. the ratio step / Pinocchio, and the same with a saturating ``torque_limits`` (the
+   anti-windup evaluates the law up to three times a tick while saturated).
+
+Usage::
+
+    python benchmarks/bench_discrete.py [--repeats 7] [--number 5000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import timeit
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+import pidpbc_pin as pp
+from pidpbc_pin import _kernels
+
+CASES = {
+    "cart_pendulum_incline": (pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
+                              np.array([0.35, -0.6])),
+    "overhead_crane": (pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
+                       np.array([0.2, -0.1, 0.3, -0.2])),
+}
+DT = 0.01
+
+
+def _best(fn, number: int, repeats: int) -> float:
+    """Minimum over repeats of the mean time of one call [s]."""
+    return min(timeit.repeat(fn, number=number, repeat=repeats)) / number
+
+
+def _measure(name: str, number: int, repeats: int) -> None:
+    gains, q0 = CASES[name]
+    robot = pp.load_model(name)
+    ctrl = pp.PIDPBC(robot, gains, np.zeros(robot.n))
+    traj = pp.simulate(ctrl, q0, t_final=0.5, control_period=DT, n_out=51)
+    q, v = traj.q[10].copy(), traj.v[10].copy()  # a state of the transient
+    stepper = ctrl.discrete(DT)
+    stepper.reset(q0)
+    stepper.step(q, v)  # load the compiled kernels
+    own = stepper.controller.robot
+    model, data = own.model, own.data
+    qp = own.configuration(q)
+    pin_cost = (
+        _best(lambda: pin.crba(model, data, qp), number, repeats)
+        + _best(lambda: pin.computeCoriolisMatrix(model, data, qp, v), number, repeats)
+        + _best(lambda: pin.computeGeneralizedGravity(model, data, qp), number, repeats)
+    )
+    t_step = _best(lambda: stepper.step(q, v), number, repeats)
+    tau = float(np.max(np.abs(stepper.step(q, v))))
+    sat = ctrl.discrete(DT, torque_limits=0.5 * tau)
+    sat.reset(q0)
+    sat.step(q, v)
+    t_sat = _best(lambda: sat.step(q, v), number, repeats)
+    assert sat.saturated
+    print(f"{name} (n = {robot.n}, m = {robot.m}):")
+    print(f"  step                       {1e6 * t_step:8.2f} us")
+    print(f"  Pinocchio calls of a tick  {1e6 * pin_cost:8.2f} us  (crba + Coriolis + gravity)")
+    print(f"  step / Pinocchio           {t_step / pin_cost:8.2f}")
+    print(f"  step, saturated            {1e6 * t_sat:8.2f} us  ({t_sat / pin_cost:.2f} x "
+          "Pinocchio)")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeats", type=int, default=7, help="timeit repeats (min is kept)")
+    ap.add_argument("--number", type=int, default=5000, help="calls per timeit repeat")
+    args = ap.parse_args(argv)
+    print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}, "
+          f"compiled kernels (Numba): {_kernels.torque_exact_compiled is not None}")
+    for name in CASES:
+        _measure(name, args.number, args.repeats)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
