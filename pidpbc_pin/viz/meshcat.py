@@ -286,6 +286,8 @@ def external_urls(html: str) -> list[str]:
     Returns:
         The URLs found, in order of appearance (duplicates removed).
     """
+    if not isinstance(html, str):
+        raise ConfigurationError(f"html must be a str, got {type(html).__name__} {html!r:.60}")
     found: list[tuple[int, str]] = []
     for pattern in _URL_PATTERNS:
         for match in pattern.finditer(html):
@@ -314,18 +316,16 @@ class CameraView:
     fov_deg: float | None = None
 
     def __post_init__(self) -> None:
-        target = tuple(float(x) for x in np.asarray(self.target, dtype=float).reshape(-1))
-        position = tuple(float(x) for x in np.asarray(self.position, dtype=float).reshape(-1))
-        if len(target) != 3 or len(position) != 3:
-            raise ConfigurationError("a CameraView needs a 3-vector target and a 3-vector position")
-        if not all(math.isfinite(x) for x in target + position):
-            raise ConfigurationError(
-                f"camera target and position must be finite, got {target}, {position}"
-            )
+        from .._checks import number, vector
+
+        target = tuple(float(x) for x in vector("camera target", self.target, 3))
+        position = tuple(float(x) for x in vector("camera position", self.position, 3))
         if np.allclose(target, position):
             raise ConfigurationError("the camera position coincides with its target")
-        if self.fov_deg is not None and not (0.0 < float(self.fov_deg) < 180.0):
-            raise ConfigurationError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+        if self.fov_deg is not None:
+            fov = number("fov_deg", self.fov_deg, low=0.0, high=180.0, open_low=True)
+            if fov >= 180.0:
+                raise ConfigurationError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
         object.__setattr__(self, "target", target)
         object.__setattr__(self, "position", position)
         if self.fov_deg is not None:
@@ -469,9 +469,24 @@ def fit_camera(
     Returns:
         The :class:`CameraView`.
     """
-    if axis not in ("auto", "x", "y"):
+    from .._checks import number, vector
+    from ..robot import Robot
+
+    if not isinstance(robot, Robot):
+        raise ConfigurationError(
+            f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__} {robot!r:.60}"
+        )
+    if not isinstance(axis, str) or axis not in ("auto", "x", "y"):
         raise ConfigurationError(f"axis must be 'auto', 'x' or 'y', got {axis!r}")
-    qs = np.atleast_2d(np.asarray(qs, dtype=float))
+    aspect = number("aspect", aspect, low=0.0, open_low=True)
+    fov_deg = number("fov_deg", fov_deg, low=0.0, high=179.0, open_low=True)
+    margin = number("margin", margin, low=1.0)
+    min_half_size = number("min_half_size", min_half_size, low=0.0, open_low=True)
+    try:
+        nd = np.ndim(qs)
+    except ValueError:  # ragged nested lists
+        nd = 2
+    qs = np.atleast_2d(vector("qs", qs, ndim=nd if nd in (1, 2) else 2))
     if qs.shape[1] != robot.n:
         raise ConfigurationError(f"configurations have {qs.shape[1]} entries; expected {robot.n}")
     moving, static = _motion_boxes(robot, qs)

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -114,7 +114,12 @@ def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
     value = getattr(traj, field, None)
     if value is None:
         return None
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(
+            f"trajectory field {field!r} is not an array of numbers: {value!r:.60}"
+        ) from exc
     if arr.ndim != ndim:
         raise ConfigurationError(
             f"trajectory field {field!r} has {arr.ndim} dimensions; expected {ndim}"
@@ -123,6 +128,12 @@ def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
 
 
 def _layout(traj: Any, robot: Any = None) -> _Layout:
+    from ..robot import Robot
+
+    if robot is not None and not isinstance(robot, Robot):
+        raise ConfigurationError(
+            f"robot must be a pidpbc_pin.Robot or None, got {type(robot).__name__} {robot!r:.60}"
+        )
     q = _array(traj, "q", 2)
     t = _array(traj, "t", 1)
     if q is None or t is None:
@@ -134,6 +145,7 @@ def _layout(traj: Any, robot: Any = None) -> _Layout:
     n = q.shape[1]
     if robot is None:
         robot = getattr(getattr(traj, "controller", None), "robot", None)
+        robot = robot if isinstance(robot, Robot) else None
     names = tuple(getattr(traj, "coordinate_names", None) or ())
     if not names and robot is not None:
         names = tuple(robot.coordinate_names)
@@ -195,9 +207,20 @@ class _Item:
 def _items(
     trajs: Sequence[Any], labels: Sequence[str] | None, robot: Any = None
 ) -> tuple[list[_Item], _Layout]:
+    if isinstance(trajs, (str, bytes)) or not isinstance(trajs, Iterable):
+        raise ConfigurationError(
+            f"trajs must be a sequence of trajectories, got {type(trajs).__name__} {trajs!r:.60}"
+        )
     trajs = list(trajs)
     if not trajs:
         raise ConfigurationError("no trajectory to plot")
+    if labels is not None and (
+        isinstance(labels, (str, bytes)) or not isinstance(labels, Sequence)
+    ):
+        raise ConfigurationError(
+            f"labels must be None or a sequence of strings, got {type(labels).__name__} "
+            f"{labels!r:.60}"
+        )
     if labels is not None and len(labels) != len(trajs):
         raise ConfigurationError(f"{len(labels)} labels for {len(trajs)} trajectories")
     layout = _layout(trajs[0], robot)
@@ -557,6 +580,10 @@ def plot_lyapunov(
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
     """
+    from .._checks import number
+
+    rtol = number("rtol", rtol, low=0.0)
+    atol = number("atol", atol, low=0.0)
     items, _ = _items([traj], None, robot)
     if _array(traj, "H_d", 1) is None and _array(traj, "U", 1) is None:
         raise ConfigurationError("the trajectory has neither H_d nor U")
