@@ -111,7 +111,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"plant {args.plant}: {res['ticks']} ticks of {DT * 1e3:g} ms; "
           f"final error (pendulum, cart) = {np.array2string(res['error'], precision=3)}; "
           f"peak |tau| = {res['peak']:.3f} N (limit {TORQUE_LIMIT:g} N, "
-          f"{res['saturated']} ticks saturated); stepper {res['us_per_tick']:.1f} us a tick (median)")
+          f"{res['saturated']} ticks saturated); "
+          f"stepper {res['us_per_tick']:.1f} us a tick (median)")
     return 0
 
 

@@ -42,8 +42,7 @@ CALL_TIME_LIMIT = 10.0
 OWN = ("controller", "discrete", "files", "cli", "viz")
 #: public names whose argument validation lives in modules still to refuse all garbage
 OTHER_OWNERS = {"AssumptionReport": "assumptions", "Robot": "robot",
-                "check_assumptions": "assumptions", "simulate": "simulation",
-                "Spring": "robot"}
+                "check_assumptions": "assumptions", "simulate": "simulation"}
 
 
 def _load(name: str):
