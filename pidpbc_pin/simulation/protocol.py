@@ -18,8 +18,10 @@ Required members: :attr:`robot`, :attr:`q_star`, :attr:`state_size`, :meth:`init
 :meth:`control`. Optional members (looked up with ``getattr``): a stop condition
 (:class:`SupportsStop`), set-point changes (:class:`SupportsSetpoints`), its own
 discretisation for sampled data (:class:`SupportsSampledData`), recorded signals and a
-dissipation rate (:class:`SupportsDiagnostics`), and alternative forms of the same law
-(:class:`SupportsForms`). :func:`check_controller` says which required member is missing.
+dissipation rate (:class:`SupportsDiagnostics`), alternative forms of the same law
+(:class:`SupportsForms`) and a control call without argument checks for the hot loop
+(:class:`SupportsUncheckedControl`). :func:`check_controller` says which required member
+is missing.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ __all__ = [
     "SupportsSampledData",
     "SupportsSetpoints",
     "SupportsStop",
+    "SupportsUncheckedControl",
     "check_controller",
 ]
 
@@ -110,6 +113,20 @@ class SupportsSetpoints(Protocol):
 
 
 @runtime_checkable
+class SupportsUncheckedControl(Protocol):
+    """Optional: ``control`` without argument checks, for the engine's hot loop.
+
+    The engine calls ``control_unchecked(q, v, xi)`` instead of ``control`` when it exists,
+    with finite, contiguous float64 vectors of sizes (n,), (n,), (state_size,). It must
+    return what ``control`` returns.
+    """
+
+    def control_unchecked(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
 class SupportsSampledData(Protocol):
     """Optional: the controller's own discretisation for a sampled-data run.
 
@@ -133,11 +150,20 @@ class SupportsDiagnostics(Protocol):
     ``diagnostics`` is called once per constant-set-point segment, vectorised over its
     samples (rows), only when a diagnostic field of the trajectory is first read. It returns
     a dict with any of the keys of :data:`~pidpbc_pin.simulation.trajectory.DIAGNOSTICS`.
+
+    A controller may also ask the engine to integrate auxiliary quadratures along the true
+    motion (``auxiliary_states(sampled) -> k`` > 0, ``auxiliary_initial(q0, v0)``,
+    ``auxiliary_rate(q, v, xi, xi_dot)``; ``xi_dot`` is ``None`` between the ticks of a
+    sampled-data run); their values at the samples come as ``aux`` (N, k), else ``None``.
+    The PID-PBC integrates V_N(q_u) this way instead of a quadrature per sample.
     """
 
     def diagnostics(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray
-    ) -> dict[str, np.ndarray]: ...
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray,
+        aux: np.ndarray | None, period: float,
+    ) -> dict[str, np.ndarray]:
+        """Signals at the samples (rows); ``period`` is the control period (0: continuous)."""
+        ...
 
     def dissipation_rate(
         self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, xi_dot: np.ndarray
