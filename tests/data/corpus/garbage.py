@@ -30,6 +30,7 @@ def valid_calls(fx: dict) -> dict[str, dict]:
         "PIDPBC": {"robot": robot, "gains": fx["gains"], "q_star": [0.0, 0.0]},
         "Robot": {"model": robot.model, "actuated": ["cart"]},
         "Spring": {"stiffness": 1.0, "rest": 0.0},
+        "DiscretePIDPBC": {"controller": ctrl, "dt": 0.01, "torque_limits": 5.0},
         "check_assumptions": {"robot": robot, "samples": 8, "seed": 0},
         "load_model": {"name": "cart_pendulum_incline"},
         "simulate": {"ctrl": ctrl, "q0": [0.1, 0.0], "t_final": 0.05, "n_out": 11},
