@@ -82,14 +82,26 @@ def _private_controller(ctrl: Any) -> Any:
     return clone
 
 
-def _limits(torque_limits: Any, m: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """(lower, upper), each (m,), from None, a bound b (+-b), or a pair (lower, upper)."""
+def _limits(torque_limits: Any, robot: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """(lower, upper), each (m,), from None, "urdf", a bound b (+-b) or a pair (lower, upper)."""
     if torque_limits is None:
         return None
+    m = robot.m
     what = (
-        f"torque_limits must be None, a positive bound b (scalar or ({m},)) meaning [-b, b], "
-        f"or a pair (lower, upper) of ({m},) arrays [N] or [N m]"
+        f"torque_limits must be None, 'urdf', a positive bound b (scalar or ({m},)) meaning "
+        f"[-b, b], or a pair (lower, upper) of ({m},) arrays [N] or [N m]"
     )
+    if isinstance(torque_limits, str) and torque_limits == "urdf":
+        effort = np.asarray(robot.effort_limits, dtype=float)[robot.s:]
+        bad = [j for j, e in zip(robot.actuated_joints, effort, strict=True)
+               if not (math.isfinite(e) and e > 0)]
+        if bad:
+            raise ConfigurationError(
+                "torque_limits='urdf' needs a finite positive <limit effort> on every actuated "
+                f"joint; missing or zero on {', '.join(map(repr, bad))} (efforts "
+                f"{effort.tolist()})"
+            )
+        torque_limits = effort
     if isinstance(torque_limits, (str, bytes, bool, np.bool_)):
         raise ConfigurationError(f"{what}; got {type(torque_limits).__name__} {torque_limits!r}")
     try:
@@ -184,8 +196,9 @@ class DiscretePIDPBC:
     Args:
         controller: a :class:`~pidpbc_pin.controller.PIDPBC` (its set point is the first).
         dt: control period [s], in ``DT_RANGE``.
-        torque_limits: None, a bound b (scalar or (m,)) meaning [-b, b], or a pair
-            (lower, upper) of (m,) arrays [N] or [N m].
+        torque_limits: None, ``"urdf"`` (the URDF's ``<limit effort>`` of the actuated
+            joints, ``robot.effort_limits``), a bound b (scalar or (m,)) meaning [-b, b], or
+            a pair (lower, upper) of (m,) arrays [N] or [N m].
         anti_windup: ``"conditional"`` (clamping with resynchronisation, see the module) or
             None (the torque is clipped, z1 is the paper's integrator).
 
@@ -228,7 +241,7 @@ class DiscretePIDPBC:
         self._ctrl = _private_controller(controller)
         robot = self._ctrl.robot
         self._n, self._s, self._m = robot.n, robot.s, robot.m
-        self._limits = _limits(torque_limits, self._m)
+        self._limits = _limits(torque_limits, robot)
         self._fast = self._ctrl.derivative == "exact" and _kernels.torque_exact_compiled is not None
         self._started = False
         self.ticks = 0

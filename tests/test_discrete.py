@@ -244,6 +244,20 @@ def test_saturation_clips_and_conditional_integration_keeps_the_equilibrium(ctrl
     assert np.max(np.abs(plain["q"] - plain["q_star"])) < TOL_FINAL
 
 
+def test_urdf_effort_limits(robot):
+    """The URDF's <limit effort> of the actuated joint (the cart's 1000 N lowered to 2.5 N)."""
+    np.testing.assert_array_equal(pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
+                                  .discrete(T, torque_limits="urdf").torque_limits[1], [1000.0])
+    xml = robot.urdf_xml.replace('effort="1000.0"', 'effort="2.5"')
+    assert xml != robot.urdf_xml
+    other = pp.Robot.from_urdf(xml, ["cart"], gravity=robot.gravity, name="limited")
+    c = pp.PIDPBC(other, PAPER_GAINS, np.zeros(2))
+    st = c.discrete(T, torque_limits="urdf")
+    np.testing.assert_array_equal(st.torque_limits[1], [2.5])
+    tau = _drive(st, *_motion(50, 7))
+    assert np.abs(tau).max() == pytest.approx(2.5)
+
+
 def test_asymmetric_limits(ctrl):
     qs, vs = _motion(100, 6)
     tau = _drive(ctrl.discrete(T, torque_limits=([-0.5], [2.0])), qs, vs)
@@ -261,7 +275,7 @@ def test_asymmetric_limits(ctrl):
         (True, {}, r"dt must be a positive real number, got bool True"),
         (math.nan, {}, r"dt must be a finite positive number, got nan"),
         (1e-9, {}, r"dt = 1e-09 s is outside the accepted range \[1e-06, 10\] s"),
-        (T, {"torque_limits": "abc"}, r"torque_limits must be None, a positive bound"),
+        (T, {"torque_limits": "abc"}, r"torque_limits must be None, 'urdf', a positive bound"),
         (T, {"torque_limits": [1.0, 2.0, 3.0]}, r"torque_limits .* got shape \(3,\)"),
         (T, {"torque_limits": ([1.0], [-1.0])}, r"lower < upper"),
         (T, {"torque_limits": math.nan}, r"lower < upper and no NaN"),

@@ -94,8 +94,14 @@ API_CASES = [
      "ConfigurationError", r"dt must be a positive real number, got str 'fast'"),
     ("discrete_dt_tiny", "discrete", "ctrl.discrete(1e-9)",
      "ConfigurationError", r"dt = 1e-09 s is outside the accepted range"),
-    ("discrete_limits_text", "discrete", "ctrl.discrete(0.01, torque_limits='urdf')",
-     "ConfigurationError", r"torque_limits must be None, a positive bound .* got str 'urdf'"),
+    ("discrete_limits_text", "discrete", "ctrl.discrete(0.01, torque_limits='max')",
+     "ConfigurationError", r"torque_limits must be None, 'urdf', a positive bound .* got str "
+     r"'max'"),
+    ("discrete_limits_urdf_none", "discrete",
+     "pp.PIDPBC(pp.Robot.from_urdf(xml.replace('effort=\"1000.0\"', 'effort=\"0\"'), ['cart'], "
+     "gravity=robot.gravity), gains, [0.0, 0.0]).discrete(0.01, torque_limits='urdf')",
+     "ConfigurationError", r"torque_limits='urdf' needs a finite positive <limit effort> on "
+     r"every actuated joint; missing or zero on 'cart'"),
     ("discrete_step_text", "discrete", "ctrl.discrete(0.01).step('0 0', [0.0, 0.0])",
      "ConfigurationError", r"q must be 2 finite numbers .* got str '0 0'"),
     # ------------------------------------------------------------------ files
