@@ -22,6 +22,7 @@ from .errors import (
     NotInClassError,
     PidPbcError,
     SimulationError,
+    TrajectoryFileError,
     URDFError,
 )
 from .robot import Robot, Spring
@@ -43,6 +44,7 @@ _LAZY = {
     "LQR": "analysis",
     "Linearization": "analysis",
     "linearize": "analysis",
+    "DiscretePIDPBC": "discrete",
     "Controller": "simulation",
     "LimitReport": "simulation",
     "Trajectory": "simulation",
@@ -67,6 +69,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "BatchResult",
     "ConfigurationError",
     "Controller",
+    "DiscretePIDPBC",
     "EquilibriumError",
     "GainError",
     "GainReport",
@@ -83,6 +86,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "SimulationError",
     "Spring",
     "Trajectory",
+    "TrajectoryFileError",
     "TuningResult",
     "URDFError",
     "__version__",

@@ -16,7 +16,8 @@
 1 not in class (``check``'s verdict, or a robot that ``simulate`` cannot control because it
 fails an assumption; ``check --all-actuations``: no choice in class; ``tune``: no gains meet
 the conditions) / simulation did not succeed, 2 bad input (the error's message on
-stderr, no traceback).
+stderr, no traceback), 130 interrupted by Ctrl-C (one line on stderr). Files are written to
+a temporary name and renamed when complete: an interrupted run never leaves a truncated one.
 """
 
 from __future__ import annotations
@@ -38,6 +39,8 @@ from .errors import GainError, NotInClassError, PidPbcError
 __all__ = ["main"]
 
 EXIT_OK, EXIT_NOT_IN_CLASS, EXIT_BAD_INPUT = 0, 1, 2
+#: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
+EXIT_INTERRUPTED = 130
 
 
 class _Usage(PidPbcError, ValueError):
@@ -55,6 +58,9 @@ class _Progress:
     """A one-line progress bar on stderr for long simulations (silent when stderr is not a
     terminal, so that logs and pipes get no carriage-return noise)."""
 
+    #: a bar is drawn and its line not ended (a message after it starts a new line)
+    open_line = False
+
     def __init__(self, label: str, enabled: bool) -> None:
         self.label = label
         self.enabled = enabled and sys.stderr.isatty()
@@ -70,6 +76,7 @@ class _Progress:
         self._last = pct
         width = 30
         bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
+        _Progress.open_line = pct != 100  # set first: a Ctrl-C may land right after the write
         sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% t = {t:6.2f} s")
         if pct == 100:
             sys.stderr.write("\n")
@@ -103,11 +110,15 @@ def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
 
 def _output_dir(path: str) -> Path:
     """Create the output directory before any work is done (bad input exits early)."""
+    if not path.strip():
+        raise _Usage(f"--out is empty ({path!r}); give an output directory")
     out = Path(path)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise _Usage(f"cannot create the output directory {path!r}: {exc.strerror}") from exc
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise _Usage(f"the output directory {path!r} is not writable")
     return out
 
 
@@ -123,6 +134,10 @@ def _parse_gains(text: str) -> Any:
         key, val = (x.strip() for x in item.split("=", 1))
         if key not in ("ke", "ka", "ku", "KP", "KI", "KD"):
             raise _Usage(f"unknown gain {key!r} in --gains; expected ke, ka, ku, KP, KI, KD")
+        if key in values:
+            raise _Usage(f"gain {key} is given twice in --gains ({text!r}); give each once")
+        if not val:
+            raise _Usage(f"gain {key} has no value in --gains ({item.strip()!r}); give a number")
         try:
             values[key] = float(val)
         except ValueError as exc:
@@ -169,30 +184,49 @@ def _tolerance(text: str) -> float:
 
 
 def _write_outputs(traj: Any, out: Path, stem: str, progress: bool) -> list[Path]:
-    """Plots (PNG), the HTML animation and the trajectory (NPZ and CSV)."""
-    from .viz import meshcat as viz_meshcat
-    from .viz import plots
+    """The trajectory (NPZ and CSV) first, then the plots (PNG) and the HTML animation.
+
+    Every file goes to a temporary name and is renamed when complete, so an interrupted run
+    leaves no truncated file. A figure or animation that cannot be made (missing meshes,
+    no meshcat) is reported on one line of stderr; the data written stay.
+    """
+    from ._files import atomic_path
 
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
-    fig = plots.plot_trajectory(traj)
-    path = out / f"{stem}_trajectory.png"
-    plots.save_figure(fig, path)
-    written.append(path)
-    fig = plots.plot_lyapunov(traj)
-    path = out / f"{stem}_lyapunov.png"
-    plots.save_figure(fig, path)
-    written.append(path)
-    path = out / f"{stem}.html"
-    viz_meshcat.save_html(traj, path)
-    written.append(path)
-    path = out / f"{stem}.npz"
-    traj.save_npz(path)
-    written.append(path)
-    path = out / f"{stem}.csv"
-    traj.to_csv(path)
-    written.append(path)
+    for suffix, write in ((".npz", traj.save_npz), (".csv", traj.to_csv)):
+        path = out / f"{stem}{suffix}"
+        with atomic_path(path, argument="--out") as tmp:
+            write(tmp)
+        written.append(path)
+    try:
+        from .viz import plots
+
+        figures = (("trajectory", plots.plot_trajectory), ("lyapunov", plots.plot_lyapunov))
+        for name, plot in figures:
+            path = out / f"{stem}_{name}.png"
+            plots.save_figure(plot(traj), path)
+            written.append(path)
+    except (PidPbcError, ImportError) as exc:
+        _warn(f"no plots: {exc}")
+    try:
+        from .viz import meshcat as viz_meshcat
+
+        path = out / f"{stem}.html"
+        viz_meshcat.save_html(traj, path)
+        written.append(path)
+    except (PidPbcError, ImportError) as exc:
+        _warn(f"no HTML animation: {_one_line(exc)}")
     return written
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text if len(text) <= 300 else text[:297] + "..."
+
+
+def _warn(message: str) -> None:
+    print(f"pidpbc: warning: {message}", file=sys.stderr)
 
 
 def _summary(traj: Any) -> str:
@@ -445,7 +479,38 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command; returns the exit code (0, 1 or 2)."""
+    """Run the command; returns the exit code (0, 1, 2, or 130 after Ctrl-C)."""
+    try:
+        return _run(argv)
+    except KeyboardInterrupt:
+        return _interrupted()
+    except SystemError as exc:
+        # Ctrl-C inside compiled code (the Numba torque kernel) surfaces as a SystemError
+        # ("returned a result with an exception set") caused by the KeyboardInterrupt
+        if not _caused_by_interrupt(exc):
+            raise
+        return _interrupted()
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
+
+
+def _interrupted() -> int:
+    if _Progress.open_line:  # end the progress bar's line first
+        sys.stderr.write("\n")
+    print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
+    return EXIT_INTERRUPTED
+
+
+def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

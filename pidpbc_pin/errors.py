@@ -20,6 +20,7 @@ __all__ = [
     "NotInClassError",
     "PidPbcError",
     "SimulationError",
+    "TrajectoryFileError",
     "URDFError",
 ]
 
@@ -171,3 +172,17 @@ class SimulationError(PidPbcError, RuntimeError):
 class MeshNotFoundWarning(UserWarning):
     """A visual mesh file could not be found or loaded; a primitive shape is drawn instead
     (a box with the link's principal moments of inertia, or a sphere)."""
+
+
+class TrajectoryFileError(ConfigurationError):
+    """A file given to ``Trajectory.load_npz`` is missing, truncated, or not a trajectory.
+
+    Attributes:
+        path: the file.
+        reason: what is wrong with it.
+    """
+
+    def __init__(self, path: str, reason: str) -> None:
+        self.path = path
+        self.reason = reason
+        super().__init__(f"cannot read a trajectory from {path!r}: {reason}")

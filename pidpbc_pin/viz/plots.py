@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -114,7 +114,12 @@ def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
     value = getattr(traj, field, None)
     if value is None:
         return None
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(
+            f"trajectory field {field!r} is not an array of numbers: {value!r:.60}"
+        ) from exc
     if arr.ndim != ndim:
         raise ConfigurationError(
             f"trajectory field {field!r} has {arr.ndim} dimensions; expected {ndim}"
@@ -123,6 +128,12 @@ def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
 
 
 def _layout(traj: Any, robot: Any = None) -> _Layout:
+    from ..robot import Robot
+
+    if robot is not None and not isinstance(robot, Robot):
+        raise ConfigurationError(
+            f"robot must be a pidpbc_pin.Robot or None, got {type(robot).__name__} {robot!r:.60}"
+        )
     q = _array(traj, "q", 2)
     t = _array(traj, "t", 1)
     if q is None or t is None:
@@ -134,6 +145,7 @@ def _layout(traj: Any, robot: Any = None) -> _Layout:
     n = q.shape[1]
     if robot is None:
         robot = getattr(getattr(traj, "controller", None), "robot", None)
+        robot = robot if isinstance(robot, Robot) else None
     names = tuple(getattr(traj, "coordinate_names", None) or ())
     if not names and robot is not None:
         names = tuple(robot.coordinate_names)
@@ -195,9 +207,20 @@ class _Item:
 def _items(
     trajs: Sequence[Any], labels: Sequence[str] | None, robot: Any = None
 ) -> tuple[list[_Item], _Layout]:
+    if isinstance(trajs, (str, bytes)) or not isinstance(trajs, Iterable):
+        raise ConfigurationError(
+            f"trajs must be a sequence of trajectories, got {type(trajs).__name__} {trajs!r:.60}"
+        )
     trajs = list(trajs)
     if not trajs:
         raise ConfigurationError("no trajectory to plot")
+    if labels is not None and (
+        isinstance(labels, (str, bytes)) or not isinstance(labels, Sequence)
+    ):
+        raise ConfigurationError(
+            f"labels must be None or a sequence of strings, got {type(labels).__name__} "
+            f"{labels!r:.60}"
+        )
     if labels is not None and len(labels) != len(trajs):
         raise ConfigurationError(f"{len(labels)} labels for {len(trajs)} trajectories")
     layout = _layout(trajs[0], robot)
@@ -613,6 +636,10 @@ def plot_lyapunov(
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
     """
+    from .._checks import number
+
+    rtol = number("rtol", rtol, low=0.0)
+    atol = number("atol", atol, low=0.0)
     items, _ = _items([traj], None, robot)
     if not _lyapunov_series(traj):
         raise ConfigurationError(
@@ -728,20 +755,53 @@ def save_figure(fig: Any, path: str | os.PathLike[str], *, dpi: float = 150, **k
     """Write a figure to ``path`` (format from the suffix: .png, .pdf, .svg...).
 
     Creates missing parent folders. The image is ``figsize * dpi`` pixels, e.g. 7 x 3.6 in
-    at 150 dpi gives 1050 x 540 px; pass ``bbox_inches="tight"`` to crop instead.
+    at 150 dpi gives 1050 x 540 px; pass ``bbox_inches="tight"`` to crop instead. The file
+    is written to a temporary name beside ``path`` and renamed when complete, so an
+    interrupted save never leaves a truncated image (:func:`pidpbc_pin._files.atomic_write`).
 
     Args:
         fig: a Figure from one of the ``plot_*`` functions (or any matplotlib Figure).
-        path: file to write.
+        path: file to write; a name without suffix gets matplotlib's default format's.
         dpi: resolution [dots per inch].
         **kwargs: passed to :meth:`matplotlib.figure.Figure.savefig`.
 
     Returns:
         The path written, as a string.
+
+    Raises:
+        ConfigurationError: ``fig`` is not a figure, ``path`` is empty, a folder, in a
+            folder that cannot be created or written, or names an unknown format.
     """
-    path = os.fspath(path)
-    parent = os.path.dirname(path)
-    if parent:
-        os.makedirs(parent, exist_ok=True)
-    fig.savefig(path, dpi=dpi, **kwargs)
+    from .._files import atomic_write, check_output_path
+
+    if not hasattr(fig, "savefig") or not hasattr(fig, "canvas"):
+        raise ConfigurationError(
+            f"fig must be a matplotlib Figure, got {type(fig).__name__} {fig!r:.60}"
+        )
+    dpi = _check_dpi(dpi)
+    path = check_output_path(path, "path", create_parents=True)
+    fmt = kwargs.pop("format", None) or os.path.splitext(path)[1][1:].lower()
+    if not fmt:
+        import matplotlib
+
+        fmt = str(matplotlib.rcParams["savefig.format"])
+        path = f"{path}.{fmt}"
+    supported = fig.canvas.get_supported_filetypes()
+    if fmt not in supported:
+        raise ConfigurationError(
+            f"path = {path!r}: unknown figure format {fmt!r}; accepted: "
+            + ", ".join(sorted(supported))
+        )
+    with atomic_write(path, "wb", argument="path") as f:
+        fig.savefig(f, dpi=dpi, format=fmt, **kwargs)
     return path
+
+
+def _check_dpi(dpi: Any) -> float:
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)):
+        raise ConfigurationError(
+            f"dpi must be a positive number, got {type(dpi).__name__} {dpi!r}"
+        )
+    if not 1 <= dpi <= 10_000:  # also refuses NaN
+        raise ConfigurationError(f"dpi must be in [1, 10000], got {dpi!r}")
+    return float(dpi)
