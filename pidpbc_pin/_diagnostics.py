@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from .robot import symmetrize_upper
+
 __all__ = ["pidpbc_diagnostics"]
 
 
@@ -35,7 +37,7 @@ def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
     Va = np.empty(N) if actuated_potential else None
     zero = np.zeros(n)
     qu0 = np.zeros(n)
-    config = robot._configuration
+    config = robot.configuration_unchecked
     energy = pin.computePotentialEnergy
     V00 = float(energy(model, data, config(zero)))
     for k in range(N):
@@ -49,21 +51,22 @@ def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
             qu0[:s] = 0.0
             qu0[s:] = q[k, s:]
             Va[k] = energy(model, data, config(qu0)) - V00
-    M = np.triu(Mu) + np.transpose(np.triu(Mu, 1), (0, 2, 1))
-    idx = robot._idx
-    if not robot._identity_order:
+    M = symmetrize_upper(Mu)
+    if robot.tangent_index is not None:
+        idx = robot.velocity_index
         M = M[:, idx][:, :, idx]
         gp = gp[:, idx]
-    if robot._has_springs:
-        d = q - robot._rest
-        gp = gp + robot._k * d
-        k_u, k_a = robot._k.copy(), robot._k.copy()
+    if robot.has_springs:
+        rest = robot.spring_rest
+        d = q - rest
+        gp = gp + robot.spring_stiffness * d
+        k_u, k_a = robot.spring_stiffness.copy(), robot.spring_stiffness.copy()
         k_u[s:], k_a[:s] = 0.0, 0.0
         Vu = Vu + 0.5 * np.einsum("ni,i,ni->n", d, k_u, d) - 0.5 * float(
-            robot._rest @ (k_u * robot._rest))
+            rest @ (k_u * rest))
         if Va is not None:
             Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(
-                robot._rest @ (k_a * robot._rest))
+                rest @ (k_a * rest))
     return M, gp, Vu, Va
 
 
@@ -124,16 +127,17 @@ def pidpbc_diagnostics(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray,
     vMdv = _quad(vu, A, vu) + 2 * _quad(va, B, vu) + _quad(va, D, va)
     xi = np.asarray(xi, dtype=float).reshape(N, -1)
     VN = _coupling_potential(ctrl, q, xi, aux, period)
-    w = ka * (q[:, s:] - ctrl.q_star[s:]) + (ka - ku) * (VN - ctrl._VN_star)  # z1 - z1*
+    VN_star = ctrl.coupling_potential_star
+    w = ka * (q[:, s:] - ctrl.q_star[s:]) + (ka - ku) * (VN - VN_star)  # z1 - z1*
     H_d = 0.5 * vMdv + ke * ku * Vu + 0.5 * _quad(w, KI, w)
-    z1 = xi[:, :m] if ctrl.form == "integrator" else w + ctrl._z1_eq
+    z1 = xi[:, :m] if ctrl.form == "integrator" else w + ctrl.z1_equilibrium
     z2 = xi[:, -m:] if ctrl.derivative == "filtered" else None
     H_u = 0.5 * _quad(vu, mus, vu) + Vu
     e = Xvu + va
     H_a = 0.5 * _quad(e, m_aa, e)
     if not ctrl.cancel_potential:
         assert Va is not None
-        V0 = VN @ ctrl._s_a
+        V0 = VN @ ctrl.potential_slope
         H_u = H_u - V0
         H_a = H_a + Va + V0
     U = ke * (ka * H_a + ku * H_u) + 0.5 * _quad(yd, KD, yd) + 0.5 * _quad(z1, KI, z1)

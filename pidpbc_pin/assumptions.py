@@ -49,26 +49,26 @@ fails (up to the tolerance), one that holds on every sample may still fail elsew
 
 from __future__ import annotations
 
-import html
-import math
-from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .errors import ConfigurationError, NotInClassError, URDFError
-from .robot import _UNLIMITED, Robot
+from . import validation
+from .errors import ConfigurationError, NotInClassError, PidPbcError, URDFError
+from .reports import AssumptionResult, CheckReport, check_fields, domain_text
+from .robot import Robot
 
 __all__ = [
+    "BISECTION_STEPS",
     "CHUNK_BYTES",
     "IN_CLASS",
-    "MAX_SAMPLES",
     "TOL_EXACT",
     "TOL_RANK",
     "AssumptionReport",
     "AssumptionResult",
     "check_assumptions",
+    "domain_text",
     "energy_scale",
     "length_scale",
 ]
@@ -85,13 +85,13 @@ TOL_RANK = 1e-8
 #: The assumptions whose conjunction is ``AssumptionReport.in_class`` (Props 1-3 of the paper).
 IN_CLASS = ("A1", "A2", "A3", "A4", "A6")
 
-#: Largest number of samples accepted by the checks (the sample array alone is then
-#: 8 n MAX_SAMPLES bytes: 16 MB for n = 2); the value is checked before allocating.
-MAX_SAMPLES = 1_000_000
-
 #: Memory budget [bytes] of the per-sample arrays held at once (about 4 n^2 + m s (s + m)
 #: numbers a sample); samples are processed in chunks within it.
 CHUNK_BYTES = 32 * 2**20
+
+#: Bisection steps locating a zero of det m_au between two samples of opposite signs (A9):
+#: 60 halvings put it within 1e-18 of the segment's length.
+BISECTION_STEPS = 60
 
 _DESCRIPTIONS = {
     "A1": "input matrix constant, G = [0; I_m] in q = (q_u, q_a)",
@@ -104,74 +104,8 @@ _DESCRIPTIONS = {
 }
 
 
-# --------------------------------------------------------------------------- results
-@dataclass(frozen=True)
-class AssumptionResult:
-    """Outcome of one assumption.
-
-    Attributes:
-        name: label in the paper ("A2").
-        description: the assumption in words.
-        holds: verdict on the samples.
-        residual: relative (dimensionless) residual, defined per assumption in
-            :func:`check_assumptions`.
-        tolerance: threshold it is compared with.
-        worst_q: configuration (size n, order ``coordinate_names``) where the residual is
-            worst, or ``None`` when the verdict is structural.
-        message: the verdict in words, with numbers.
-        sense: ``"<="`` when the assumption holds iff ``residual <= tolerance`` (a defect
-            measure), ``">="`` when it holds iff ``residual >= tolerance`` (a margin, A9).
-        structural: the verdict follows from the structure (sizes, joint types) rather than
-            from the samples.
-    """
-
-    name: str
-    description: str
-    holds: bool
-    residual: float
-    tolerance: float
-    worst_q: np.ndarray | None
-    message: str
-    sense: str = "<="
-    structural: bool = False
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable dict (``worst_q`` as a list or ``None``)."""
-        return {
-            "name": self.name,
-            "description": self.description,
-            "holds": bool(self.holds),
-            "residual": float(self.residual),
-            "tolerance": float(self.tolerance),
-            "sense": self.sense,
-            "structural": bool(self.structural),
-            "worst_q": None if self.worst_q is None else [float(x) for x in self.worst_q],
-            "message": self.message,
-        }
-
-
-def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
-    if x is None:
-        return "-"
-    text = "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
-    if width is not None and len(text) > width:
-        text = text[: width - 4] + " ...]"
-    return text
-
-
-def domain_text(
-    names: Sequence[str], domain: tuple[np.ndarray, np.ndarray], limit: int | None = None
-) -> str:
-    """``"q1 in [lo, hi], ..."`` for a sampling box; at most ``limit`` coordinates listed."""
-    lo, hi = domain
-    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, lo, hi, strict=False)]
-    if limit is not None and len(parts) > limit:
-        parts = parts[:limit] + [f"... ({len(names)} coordinates)"]
-    return ", ".join(parts)
-
-
 @dataclass(frozen=True, repr=False)
-class AssumptionReport:
+class AssumptionReport(CheckReport):
     """The results of :func:`check_assumptions` for one robot.
 
     Attributes:
@@ -185,7 +119,13 @@ class AssumptionReport:
         s, m: numbers of unactuated and actuated coordinates.
         length_scale: L [m] of the scaled coordinates (see the module docstring).
         energy_scale: :math:`E_0 = m_{tot}|g|L` [J].
+
+    Look-up, iteration, rendering and ``to_dict`` come from
+    :class:`~pidpbc_pin.reports.CheckReport`.
     """
+
+    _css = "pidpbc-assumptions"
+    _what = "assumption"
 
     results: tuple[AssumptionResult, ...]
     samples: int
@@ -197,136 +137,62 @@ class AssumptionReport:
     m: int
     length_scale: float
     energy_scale: float
-    _by_name: dict[str, AssumptionResult] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "_by_name", {r.name: r for r in self.results})
-
-    def __getitem__(self, name: str) -> AssumptionResult:
-        try:
-            return self._by_name[name]
-        except KeyError:
-            raise KeyError(
-                f"no assumption {name!r} in the report; checked: " + ", ".join(self._by_name)
-            ) from None
-
-    def __iter__(self) -> Iterator[AssumptionResult]:
-        return iter(self.results)
-
-    def __repr__(self) -> str:
-        verdicts = " ".join(f"{r.name}={'yes' if r.holds else 'no'}" for r in self.results)
-        return (
-            f"AssumptionReport({self.robot_name!r}, in_class={self.in_class}, {verdicts}, "
-            f"samples={self.samples}, seed={self.seed})"
-        )
-
-    def __len__(self) -> int:
-        return len(self.results)
+        check_fields(self)
+        for name in ("s", "m"):
+            value = getattr(self, name)
+            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+                raise ConfigurationError(
+                    f"AssumptionReport({name}=...) must be an integer, got "
+                    f"{type(value).__name__} {value!r:.60}"
+                )
+        for name in ("length_scale", "energy_scale"):
+            validation.number(f"AssumptionReport({name}=...)", getattr(self, name), low=0.0)
+        missing = [a for a in IN_CLASS if a not in {r.name for r in self.results}]
+        if missing:
+            raise ConfigurationError(
+                "AssumptionReport(results=...) must hold a result for each of "
+                f"{', '.join(IN_CLASS)}; missing {', '.join(missing)}"
+            )
 
     @property
     def in_class(self) -> bool:
         """A1, A2, A3, A4 and A6 all hold: the PID-PBC of Props 1-3 applies."""
-        return all(self._by_name[a].holds for a in IN_CLASS)
-
-    def failed(self) -> list[AssumptionResult]:
-        """The results that do not hold, in order."""
-        return [r for r in self.results if not r.holds]
+        return all(self[a].holds for a in IN_CLASS)
 
     def raise_if_not_in_class(self) -> None:
         """Raise :class:`NotInClassError` for the first of A1-A4, A6 that fails."""
-        for a in IN_CLASS:
-            r = self._by_name[a]
-            if not r.holds:
-                raise NotInClassError(a, r.residual, r.tolerance, r.worst_q, r.message)
+        self.raise_if_failed(IN_CLASS)
 
-    # ------------------------------------------------------------------ rendering
-    def _domain_text(self, limit: int = 6) -> str:
-        return domain_text(self.coordinate_names, self.domain, limit)
+    # ------------------------------------------------------------------ hooks
+    def _failure(self, r: AssumptionResult) -> PidPbcError:
+        return NotInClassError(r.name, r.residual, r.tolerance, r.worst_q, r.message)
 
-    def _footer(self) -> str:
-        verdict = (
-            "yes"
-            if self.in_class
-            else "no (fails " + ", ".join(a for a in IN_CLASS if not self._by_name[a].holds) + ")"
-        )
+    def _title(self) -> str:
         return (
-            f"In class (A1-A4, A6): {verdict}.\n"
-            f"Evidence on {self.samples} seeded samples (seed {self.seed}) of the domain "
-            f"{self._domain_text()}; not a proof.\n"
-            f"Residuals are relative, in scaled coordinates (prismatic lengths / L, "
-            f"L = {self.length_scale:.3g} m; energy scale E0 = {self.energy_scale:.3g} J)."
-        )
-
-    def __str__(self) -> str:
-        head = (
             f"Assumptions of Romero et al. 2018 for robot {self.robot_name!r} "
             f"(n={self.s + self.m}, s={self.s}, m={self.m}); "
             f"q = (q_u, q_a) = ({', '.join(self.coordinate_names)})"
         )
-        cols = ("assumption", "holds", "residual", "tolerance", "worst q", "message")
-        rows = []
-        for r in self.results:
-            rows.append(
-                (
-                    r.name,
-                    "yes" if r.holds else "NO",
-                    f"{r.residual:.3g}",
-                    f"{r.sense} {r.tolerance:.0e}",
-                    _fmt_vec(r.worst_q, 36),
-                    r.message,
-                )
-            )
-        widths = [max(len(cols[i]), *(len(row[i]) for row in rows)) for i in range(5)]
-        fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
-        lines = [head, fmt.format(*cols), "  ".join("-" * w for w in widths) + "  " + "-" * 7]
-        lines += [fmt.format(*row) for row in rows]
-        lines += ["", self._footer()]
-        return "\n".join(lines)
 
-    def _repr_html_(self) -> str:
-        esc = html.escape
-        out = [
-            "<div class='pidpbc-assumptions'>",
-            f"<p>Assumptions of Romero et al. 2018 for robot <b>{esc(self.robot_name)}</b> "
-            f"(n={self.s + self.m}, s={self.s}, m={self.m}); q = (q_u, q_a) = "
-            f"({esc(', '.join(self.coordinate_names))})</p>",
-            "<table>",
-            "<thead><tr><th>assumption</th><th>holds</th><th>residual</th><th>tolerance</th>"
-            "<th>worst q</th><th>message</th></tr></thead>",
-            "<tbody>",
+    def _verdict(self) -> tuple[str, bool, str]:
+        ok = self.in_class
+        fails = ", ".join(a for a in IN_CLASS if not self[a].holds)
+        return "in_class", ok, f"In class (A1-A4, A6): {'yes' if ok else f'no (fails {fails})'}."
+
+    def _notes(self) -> list[str]:
+        return [
+            "Residuals are relative, in scaled coordinates (prismatic lengths / L, "
+            f"L = {self.length_scale:.3g} m; energy scale E0 = {self.energy_scale:.3g} J)."
         ]
-        for r in self.results:
-            color = "#1a7f37" if r.holds else "#cf222e"
-            out.append(
-                "<tr>"
-                f"<td title='{esc(r.description)}'>{esc(r.name)}</td>"
-                f"<td style='color:{color}'>{'yes' if r.holds else 'no'}</td>"
-                f"<td>{r.residual:.3g}</td>"
-                f"<td>{esc(r.sense)} {r.tolerance:.0e}</td>"
-                f"<td>{esc(_fmt_vec(r.worst_q))}</td>"
-                f"<td>{esc(r.message)}</td>"
-                "</tr>"
-            )
-        out += ["</tbody>", "</table>"]
-        out += [f"<p>{esc(line)}</p>" for line in self._footer().split("\n")]
-        out.append("</div>")
-        return "\n".join(out)
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary (``json.dumps(report.to_dict())``)."""
-        lo, hi = self.domain
+    def _extra_dict(self) -> dict[str, Any]:
         return {
-            "robot": self.robot_name,
-            "coordinate_names": list(self.coordinate_names),
-            "s": self.s,
-            "m": self.m,
-            "samples": self.samples,
-            "seed": self.seed,
-            "domain": {"lower": [float(x) for x in lo], "upper": [float(x) for x in hi]},
+            "s": int(self.s),
+            "m": int(self.m),
             "length_scale": float(self.length_scale),
             "energy_scale": float(self.energy_scale),
-            "in_class": self.in_class,
-            "results": [r.to_dict() for r in self.results],
         }
 
 
@@ -371,122 +237,7 @@ def _coordinate_scales(robot: Robot, length: float) -> np.ndarray:
 def _unlimited(robot: Robot) -> np.ndarray:
     """Mask of the coordinates whose joint has no finite position limits (continuous
     joints and revolute/prismatic joints without usable URDF limits)."""
-    model = robot.model
-    jid_of = {model.names[j]: j for j in range(1, model.njoints)}
-    out = np.zeros(robot.n, dtype=bool)
-    for i, (c, kind) in enumerate(zip(robot.coordinate_names, robot.joint_kinds, strict=False)):
-        if kind == "continuous":
-            out[i] = True
-            continue
-        iq = model.joints[jid_of[c]].idx_q
-        lo = float(model.lowerPositionLimit[iq])
-        hi = float(model.upperPositionLimit[iq])
-        limited = (
-            math.isfinite(lo)
-            and math.isfinite(hi)
-            and abs(lo) < _UNLIMITED
-            and abs(hi) < _UNLIMITED
-            and hi > lo
-        )
-        out[i] = not limited
-    return out
-
-
-# --------------------------------------------------------------------------- inputs
-def _resolve_domain(robot: Robot, domain: Any) -> tuple[np.ndarray, np.ndarray]:
-    n = robot.n
-    names = robot.coordinate_names
-    lo, hi = (np.array(x, dtype=float) for x in robot.default_domain())
-    if domain is None:
-        pass
-    elif isinstance(domain, Mapping):
-        for key, bounds in domain.items():
-            if key not in names:
-                raise ConfigurationError(
-                    f"domain names unknown joint {key!r}; the coordinates are: "
-                    + ", ".join(repr(c) for c in names)
-                )
-            try:
-                b = np.asarray(bounds, dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise ConfigurationError(
-                    f"domain of {key!r} must be a pair (lower, upper) of numbers, got {bounds!r}"
-                ) from exc
-            if b.shape != (2,):
-                raise ConfigurationError(
-                    f"domain of {key!r} has shape {b.shape}; expected a pair (lower, upper)"
-                )
-            i = names.index(key)
-            lo[i], hi[i] = b
-    else:
-        try:
-            arr = [np.asarray(x, dtype=float) for x in domain]
-        except (TypeError, ValueError) as exc:
-            raise ConfigurationError(
-                "domain must be None, a box (lower, upper) of two arrays of shape "
-                f"({n},), or a dict joint -> (lower, upper); got {domain!r}"
-            ) from exc
-        if len(arr) != 2:
-            raise ConfigurationError(
-                f"domain has {len(arr)} entries; expected a box (lower, upper) of two arrays "
-                f"of shape ({n},)"
-            )
-        for what, x in zip(("lower", "upper"), arr, strict=False):
-            if x.shape != (n,):
-                raise ConfigurationError(
-                    f"domain {what} bound has shape {x.shape}; expected ({n},) "
-                    f"(coordinates {names})"
-                )
-        lo, hi = arr[0].copy(), arr[1].copy()
-    bad = ~(np.isfinite(lo) & np.isfinite(hi))
-    if np.any(bad):
-        raise ConfigurationError(
-            "domain bounds must be finite; non-finite for "
-            + ", ".join(repr(names[i]) for i in np.flatnonzero(bad))
-        )
-    inverted = lo > hi
-    if np.any(inverted):
-        raise ConfigurationError(
-            "domain lower bound exceeds the upper bound for "
-            + ", ".join(
-                f"{names[i]!r} ({lo[i]:.4g} > {hi[i]:.4g})" for i in np.flatnonzero(inverted)
-            )
-        )
-    lo.setflags(write=False)
-    hi.setflags(write=False)
-    return lo, hi
-
-
-def _check_samples(samples: Any) -> int:
-    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
-        raise ConfigurationError(f"samples must be a positive integer, got {samples!r}")
-    if samples > MAX_SAMPLES:
-        raise ConfigurationError(
-            f"samples = {samples} exceeds the limit of {MAX_SAMPLES} sampled configurations "
-            "(checked before allocating; several seeds give more evidence at bounded memory)"
-        )
-    return int(samples)
-
-
-def check_tolerance(value: Any, name: str, default: float) -> float:
-    """A relative tolerance: ``None`` (the default) or a real number in (0, 1)."""
-    if value is None:
-        return default
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    if not ok or not (0.0 < float(value) < 1.0):
-        raise ConfigurationError(
-            f"{name} must be a relative tolerance, a number in (0, 1) such as 1e-3, got "
-            f"{value!r:.60}"
-        )
-    return float(value)
-
-
-def _check_seed(seed: Any) -> int:
-    if seed is None:
-        return int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ConfigurationError(f"seed must be a non-negative integer or None, got {seed!r}")
-    return int(seed)
+    return ~np.isfinite(robot.position_limits()[0])
 
 
 # --------------------------------------------------------------------------- sampling
@@ -737,7 +488,8 @@ def check_assumptions(
         An :class:`AssumptionReport`; ``report.in_class`` is A1-A4 and A6 all holding.
 
     Raises:
-        ConfigurationError: invalid ``samples`` (at most :data:`MAX_SAMPLES`), ``seed``,
+        ConfigurationError: invalid ``samples`` (at most
+            :data:`~pidpbc_pin.validation.MAX_SAMPLES`), ``seed``,
             ``domain`` or ``tolerance``.
         URDFError: Pinocchio's quantities are non-finite or m_aa is singular at a sample.
 
@@ -759,10 +511,10 @@ def check_assumptions(
         raise ConfigurationError(
             f"check_assumptions expects a pidpbc_pin.Robot, got {type(robot).__name__}"
         )
-    samples = _check_samples(samples)
-    seed = _check_seed(seed)
-    tol = check_tolerance(tolerance, "tolerance", TOL_EXACT)
-    lo, hi = _resolve_domain(robot, domain)
+    samples = validation.samples(samples)
+    seed = validation.seed(seed)
+    tol = validation.tolerance(tolerance, "tolerance", TOL_EXACT)
+    lo, hi = validation.domain(robot, domain)
     n, s, m = robot.n, robot.s, robot.m
     rng = np.random.default_rng(seed)
     Q = lo + (hi - lo) * rng.random((samples, n))
@@ -994,7 +746,8 @@ def _scaled_mau(robot: Robot, q: np.ndarray, ell: np.ndarray) -> np.ndarray:
 
 
 def _locate_rank_drop(
-    robot: Robot, qa: np.ndarray, qb: np.ndarray, ell: np.ndarray, steps: int = 60
+    robot: Robot, qa: np.ndarray, qb: np.ndarray, ell: np.ndarray,
+    steps: int = BISECTION_STEPS,
 ) -> np.ndarray:
     """Bisect det m~_au along the segment [qa, qb], whose end points have opposite signs."""
     sa = np.sign(np.linalg.det(_scaled_mau(robot, qa, ell)))

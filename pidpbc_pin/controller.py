@@ -44,23 +44,30 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from . import _kernels, validation
 from .errors import (
     ConfigurationError,
     EquilibriumError,
     GainError,
     NotInClassError,
+    PidPbcError,
     full_precision,
 )
-from .robot import Robot
+from .reports import AssumptionResult, CheckReport, check_fields
+from .robot import SCALE_FLOOR, Robot
 
 __all__ = [
+    "A5_MARGIN",
+    "CLASS_CHECK_SAMPLES",
     "EQUILIBRIUM_TOLERANCE",
+    "GAIN_SYMMETRY_RTOL",
     "GainReport",
     "Gains",
-    "MAX_GAIN_SAMPLES",
+    "HESSIAN_RTOL",
     "PIDPBC",
+    "ROOT_XTOL",
     "SINGULAR_GAIN_TOLERANCE",
+    "VD_RTOL",
 ]
 
 #: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. nabvu1).
@@ -69,8 +76,28 @@ EQUILIBRIUM_TOLERANCE = 1e-8
 #: Relative threshold under which |det K(q_u)| counts as singular in :meth:`PIDPBC.torque`.
 SINGULAR_GAIN_TOLERANCE = 1e-12
 
-#: Largest ``samples`` that :meth:`PIDPBC.check_gains` accepts (checked before allocating).
-MAX_GAIN_SAMPLES = 100_000
+#: Relative tolerance of the symmetry of a gain matrix and of the semi-definiteness of K_D
+#: (relative to its largest entry or eigenvalue, at least 1).
+GAIN_SYMMETRY_RTOL = 1e-12
+
+#: A5 in :meth:`PIDPBC.check_gains`: min |det K(q_u)| / |k_e|^m over the samples must exceed
+#: this margin.
+A5_MARGIN = 1e-6
+
+#: A7 in :meth:`PIDPBC.check_gains`: the Hessian of V_d at q* counts as positive definite
+#: when its smallest eigenvalue exceeds this fraction of its largest.
+HESSIAN_RTOL = 1e-12
+
+#: A7 in :meth:`PIDPBC.check_gains`: a sample with V_d(q) < V_d(q*) - VD_RTOL max(1, |V_d(q*)|)
+#: shows the minimum at q* to be only local (rounding is not counted).
+VD_RTOL = 1e-12
+
+#: Number of seeded samples of the class check run on construction (A1-A4, A6, A8).
+CLASS_CHECK_SAMPLES = 64
+
+#: ``xtol`` of the root find of grad V_u(q_u) = 0 (``scipy.optimize.root``, hybr) for
+#: ``q_star="nearest"``; the result must still meet :data:`EQUILIBRIUM_TOLERANCE`.
+ROOT_XTOL = 1e-15
 
 
 def _gain_array(name: str, value: Any) -> np.ndarray:
@@ -104,7 +131,8 @@ def _as_matrix(name: str, value: Any, m: int) -> np.ndarray:
         arr = float(arr) * np.eye(m)
     if arr.shape != (m, m):
         raise GainError(f"gain {name} has shape {arr.shape}; expected a scalar or ({m}, {m})")
-    if not np.allclose(arr, arr.T, rtol=0, atol=1e-12 * max(1.0, float(np.abs(arr).max()))):
+    atol = GAIN_SYMMETRY_RTOL * max(1.0, float(np.abs(arr).max()))
+    if not np.allclose(arr, arr.T, rtol=0, atol=atol):
         raise GainError(f"gain {name} must be symmetric")
     return arr
 
@@ -124,48 +152,6 @@ def _scalar_gain(name: str, val: Any) -> float:
     if not np.isfinite(fval) or fval == 0.0:
         raise GainError(f"gain {name} must be finite and nonzero, got {val!r}")
     return fval
-
-
-def _flag(name: str, value: Any) -> bool:
-    """A True/False option; refuses the strings and numbers that bool() would accept."""
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    raise ConfigurationError(f"{name} must be True or False, got {type(value).__name__} {value!r}")
-
-
-def _positive(name: str, value: Any, error: type[Exception] = ConfigurationError) -> float:
-    """A finite, strictly positive real number."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, float, np.integer, np.floating)
-    ):
-        raise error(
-            f"{name} must be a positive real number, got {type(value).__name__} {value!r}"
-        )
-    try:
-        x = float(value)
-    except OverflowError as exc:
-        raise error(f"{name} = {value!r} overflows a float64") from exc
-    if not (np.isfinite(x) and x > 0):
-        raise error(f"{name} must be a finite positive number, got {value!r}")
-    return x
-
-
-def _state_vector(robot: Robot, value: Any, name: str, size: int | None = None) -> np.ndarray:
-    """A finite float64 vector of ``size`` (default n) entries, refusing text and bools."""
-    size = robot.n if size is None else size
-    names = robot.coordinate_names if size == robot.n else None
-    expected = f"{size} finite numbers" + (f" in the order {names}" if names else "")
-    if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
-        raise ConfigurationError(f"{name} must be {expected}, got {type(value).__name__} {value!r}")
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"{name} must be {expected}, got {value!r}") from exc
-    if np.asarray(value).dtype.kind == "b" or (
-        isinstance(value, (list, tuple)) and any(isinstance(x, (bool, np.bool_)) for x in value)
-    ):
-        raise ConfigurationError(f"{name} must be {expected}, not bools, got {value!r}")
-    return robot._check_vector(arr, name, size)
 
 
 @dataclass(frozen=True)
@@ -215,7 +201,7 @@ class Gains:
                 raise GainError(
                     f"gain {name} must be positive definite (smallest eigenvalue {w[0]:.3g})"
                 )
-            if not strict and w[0] < -1e-12 * scale:
+            if not strict and w[0] < -GAIN_SYMMETRY_RTOL * scale:
                 raise GainError(
                     f"gain {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
                 )
@@ -227,15 +213,12 @@ class Gains:
         values.update(changes)
         return Gains(**values)
 
-
-@dataclass(frozen=True)
-class _Terms:
-    """Dynamic terms at one state, in the paper's order."""
-
-    M: np.ndarray
-    C: np.ndarray
-    grad_V: np.ndarray
-    X: np.ndarray  # m_aa^-1 m_au, (m, s)
+    def output_matrix(self, X: np.ndarray) -> np.ndarray:
+        """:math:`\\Gamma = [(k_a - k_u) X,\\ k_a I_m]` (m, n), the matrix of
+        :math:`y_d = \\Gamma(q_u) \\dot q` (eq. yd1) for :math:`X = m_{aa}^{-1} m_{au}(q_u)`
+        (m, s); at q* it is also the Jacobian of z1 of eq. z11 with respect to q."""
+        m = X.shape[0]
+        return np.hstack([(self.ka - self.ku) * X, self.ka * np.eye(m)])
 
 
 class PIDPBC:
@@ -262,8 +245,9 @@ class PIDPBC:
             :class:`~pidpbc_pin.NotInClassError` if the robot is outside the class.
         equilibrium_tol: relative tolerance for eq. nabvu1: q* is accepted when
             :math:`|\\nabla V_u(q_u^\\star)| \\le` ``equilibrium_tol`` times the largest
-            :math:`|\\nabla V(q)|` over 16 seeded samples of the default domain (the
-            gravity-torque scale [N m or N]). Default :data:`EQUILIBRIUM_TOLERANCE` = 1e-8;
+            :math:`|\\nabla V(q)|` over 16 seeded samples of the default domain
+            (:meth:`Robot.gradient_scale`, the gravity-torque scale [N m or N]). Default
+            :data:`EQUILIBRIUM_TOLERANCE` = 1e-8;
             a centre of mass a distance d off the axis of a pendulum of length l gives a
             residual of about d / l (1.6e-4 for 48 um on 0.3 m). A number in (0, 1).
         assumption_tol: relative tolerance of the class check
@@ -294,6 +278,23 @@ class PIDPBC:
         q_star_guess: Any = None,
         _report: Any = None,
     ) -> None:
+        self._set_arguments(robot, gains, cancel_potential, derivative, derivative_filter)
+        check_class = validation.flag("check_class", check_class)
+        self.equilibrium_tol = validation.tolerance(
+            equilibrium_tol, "equilibrium_tol", EQUILIBRIUM_TOLERANCE
+        )
+        self.assumption_tol = validation.tolerance(assumption_tol, "assumption_tol", None)
+        # the construction's named steps, in order
+        self.report = _report
+        if check_class:
+            self.report = self.check_class()
+        q, self.equilibrium_note = self._resolve_q_star(q_star, q_star_guess)
+        self._assign_equilibrium(q)
+        self._check_well_posed()
+
+    def _set_arguments(self, robot: Any, gains: Any, cancel_potential: Any, derivative: Any,
+                       derivative_filter: Any) -> None:
+        """Step 1 of the construction: the arguments checked and stored; no Pinocchio call."""
         if not isinstance(robot, Robot):
             raise ConfigurationError(
                 f"robot must be a pidpbc_pin.Robot (from Robot.from_urdf or load_model), got "
@@ -307,9 +308,7 @@ class PIDPBC:
             raise ConfigurationError(
                 f"derivative must be 'exact' or 'filtered', got {derivative!r}"
             )
-        cancel_potential = _flag("cancel_potential", cancel_potential)
-        check_class = _flag("check_class", check_class)
-        equilibrium_tol = _positive("equilibrium_tol", equilibrium_tol)
+        self.cancel_potential = validation.flag("cancel_potential", cancel_potential)
         if isinstance(derivative_filter, (str, bytes)) or not hasattr(derivative_filter, "__len__"):
             raise GainError(
                 "derivative_filter must be a pair (a, b) of positive numbers [1/s], got "
@@ -320,57 +319,67 @@ class PIDPBC:
                 f"derivative_filter must be a pair (a, b) [1/s]; got {len(derivative_filter)} "
                 f"values {derivative_filter!r}"
             )
-        a, b = (_positive(f"derivative_filter {k}", x, GainError)
-                for k, x in zip("ab", derivative_filter, strict=True))
+        self.filter_a, self.filter_b = (
+            validation.positive(f"derivative_filter {k}", x, GainError)
+            for k, x in zip("ab", derivative_filter, strict=True)
+        )
         self.robot = robot
         self.gains = gains
-        self.cancel_potential = bool(cancel_potential)
         self.derivative = derivative
         n, s, m = robot.n, robot.s, robot.m
         self._n, self._s, self._m = n, s, m
         self.KP, self.KI, self.KD = gains.matrices(m)
         for mat in (self.KP, self.KI, self.KD):
             mat.setflags(write=False)
-        self.filter_a, self.filter_b = a, b
-        from .assumptions import check_tolerance
-
-        self.equilibrium_tol = check_tolerance(
-            equilibrium_tol, "equilibrium_tol", EQUILIBRIUM_TOLERANCE
-        )
-        self.assumption_tol = (
-            None
-            if assumption_tol is None
-            else check_tolerance(assumption_tol, "assumption_tol", EQUILIBRIUM_TOLERANCE)
-        )
-        self._grad_scale: float | None = None
-
-        self.report = _report
-        if check_class:
-            self._check_class()
-
-        q_star, self.equilibrium_note = self._resolve_q_star(q_star, q_star_guess)
-        self.q_star = q_star.copy()
-        self.q_star.setflags(write=False)
-        self._VN_star = robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
-        # grad V_a at the equilibrium: s_a under A8 (constant).
-        self._s_a = robot.potential_gradient(q_star)[s:].copy()
-        if self.cancel_potential:
-            self._z1_eq = np.zeros(m)
-        else:
-            self._z1_eq = -gains.ke * np.linalg.solve(self.KI, self._s_a)
-        self._z1_eq.setflags(write=False)
         self._zero_n = np.zeros(n)
         self._det_floor = SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m
         self._kparams, self._kgains = _kernels.pack(
             s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self.KP, self.KI, self.KD
         )
-        if self.derivative == "exact":
-            detK = self.det_gain(q_star)
-            if abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m:
-                raise GainError(
-                    f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
-                    "equilibrium (A5 fails); change ke, ka, ku or KD"
-                )
+
+    def _assign_equilibrium(self, q_star: np.ndarray) -> None:
+        """Step 3: q* stored, with what eq. z11 needs there: V_N(q_u*) (one quadrature),
+        s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
+        s, m = self._s, self._m
+        self.q_star = q_star.copy()
+        self.q_star.setflags(write=False)
+        self._VN_star = self.robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
+        self._VN_star.setflags(write=False)
+        # grad V_a at the equilibrium: s_a under A8 (constant).
+        self._s_a = self.robot.potential_gradient(q_star)[s:].copy()
+        self._s_a.setflags(write=False)
+        if self.cancel_potential:
+            self._z1_eq = np.zeros(m)
+        else:
+            self._z1_eq = -self.gains.ke * np.linalg.solve(self.KI, self._s_a)
+        self._z1_eq.setflags(write=False)
+
+    def _check_well_posed(self) -> None:
+        """Step 4: K(q_u*) invertible (A5 at the equilibrium) for the exact derivative."""
+        if self.derivative != "exact":
+            return
+        detK = self.det_gain(self.q_star)
+        if abs(detK) <= self._det_floor:
+            raise GainError(
+                f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
+                "equilibrium (A5 fails); change ke, ka, ku or KD"
+            )
+
+    @property
+    def coupling_potential_star(self) -> np.ndarray:
+        """:math:`V_N(q_u^\\star)` (m,), read-only: the constant of eq. z11 at the set point."""
+        return self._VN_star
+
+    @property
+    def potential_slope(self) -> np.ndarray:
+        """:math:`s_a = \\nabla V_a(q_a^\\star)` (m,) [N] or [N m], read-only (the slope of the
+        affine V_a of A8, which the integrator balances without cancellation)."""
+        return self._s_a
+
+    @property
+    def kernel_parameters(self) -> tuple[np.ndarray, np.ndarray]:
+        """(params, gains) packed for the compiled torque kernel (``_kernels.pack``)."""
+        return self._kparams, self._kgains
 
     # ------------------------------------------------------------------ basics
     def __repr__(self) -> str:
@@ -386,16 +395,26 @@ class PIDPBC:
         """Integrator value at the equilibrium: 0, or -k_e K_I^-1 s_a without cancellation."""
         return self._z1_eq
 
-    def _check_class(self) -> None:
-        """A1-A4 and A6 (and A8 without cancellation) on 64 seeded samples, or raise."""
-        if self.report is None:
+    def check_class(self) -> Any:
+        """Step 2 of the construction (unless ``check_class=False``): the robot's class.
+
+        :func:`~pidpbc_pin.check_assumptions` on :data:`CLASS_CHECK_SAMPLES` seeded samples
+        of the default domain (seed 0, tolerance ``assumption_tol``), or the report the
+        controller already holds (a set-point change reuses it). Returns the
+        :class:`~pidpbc_pin.AssumptionReport`.
+
+        Raises:
+            NotInClassError: one of A1-A4, A6 fails, or A8 without cancellation of V_a.
+        """
+        report = self.report
+        if report is None:
             from .assumptions import check_assumptions
 
-            self.report = check_assumptions(
-                self.robot, samples=64, seed=0, tolerance=self.assumption_tol
+            report = check_assumptions(
+                self.robot, samples=CLASS_CHECK_SAMPLES, seed=0, tolerance=self.assumption_tol
             )
-        self.report.raise_if_not_in_class()
-        a8 = self.report["A8"]
+        report.raise_if_not_in_class()
+        a8 = report["A8"]
         if not self.cancel_potential and not a8.holds:
             raise NotInClassError(
                 "A8",
@@ -405,6 +424,7 @@ class PIDPBC:
                 "the variant without cancellation of V_a (Prop. 4) needs an affine "
                 "V_a(q_a); use cancel_potential=True",
             )
+        return report
 
     def _resolve_q_star(self, q_star: Any, guess: Any) -> tuple[np.ndarray, str]:
         """(q*, note): the given q* checked by eq. nabvu1, or the root found for "nearest"."""
@@ -412,12 +432,16 @@ class PIDPBC:
         s = robot.s
         if isinstance(q_star, str):
             if q_star != "nearest":
-                raise ConfigurationError(
-                    f"q_star must be {robot.n} numbers (order {list(robot.coordinate_names)}) "
-                    f"or 'nearest', got {q_star!r:.60}"
-                )
+                try:
+                    validation.state_vector(robot, q_star, "q_star")
+                except ConfigurationError as exc:
+                    raise ConfigurationError(
+                        f"{exc}; the only string accepted is 'nearest'"
+                    ) from None
             start = (
-                np.zeros(robot.n) if guess is None else _state_vector(robot, guess, "q_star_guess")
+                np.zeros(robot.n)
+                if guess is None
+                else validation.state_vector(robot, guess, "q_star_guess")
             )
             found = self._nearest_equilibrium(start)
             if found is None:
@@ -431,12 +455,12 @@ class PIDPBC:
             note = (
                 f"q* = nearest assignable equilibrium from the guess {full_precision(start)}: "
                 f"q* = {full_precision(q)} (|grad V_u(q_u*)| = {residual:.3g}, tolerance "
-                f"{self.equilibrium_tol * self._gradient_scale():.3g})"
+                f"{self.equilibrium_tol * self.robot.gradient_scale():.3g})"
             )
             return q, note
         if guess is not None:
             raise ConfigurationError("q_star_guess is only used with q_star='nearest'")
-        q = _state_vector(robot, q_star, "q_star")
+        q = validation.state_vector(robot, q_star, "q_star")
         self._check_equilibrium(q)
         return q, "q* given"
 
@@ -444,7 +468,7 @@ class PIDPBC:
         robot = self.robot
         s = robot.s
         grad = robot.potential_gradient(q_star)[:s]
-        scale = self._gradient_scale()
+        scale = self.robot.gradient_scale()
         residual = float(np.linalg.norm(grad))
         if residual <= self.equilibrium_tol * scale:
             return
@@ -457,18 +481,6 @@ class PIDPBC:
             nearest=nearest,
             q_a=q_star[s:],
         )
-
-    def _gradient_scale(self) -> float:
-        """Largest |grad V(q)| over 16 seeded samples of the default domain [N m or N]."""
-        if self._grad_scale is None:
-            robot = self.robot
-            lo, hi = robot.default_domain()
-            rng = np.random.default_rng(0)
-            vals = [
-                np.linalg.norm(robot.potential_gradient(rng.uniform(lo, hi))) for _ in range(16)
-            ]
-            self._grad_scale = max(max(vals), 1e-12)
-        return self._grad_scale
 
     def _nearest_equilibrium(self, q_star: np.ndarray) -> np.ndarray | None:
         """Root of grad V_u(q_u, q_a*) = 0 from q_u*, by ``scipy.optimize.root`` (hybr)
@@ -486,39 +498,24 @@ class PIDPBC:
             return robot.potential_hessian(np.concatenate([qu, qa]))[:s, :s]
 
         try:
-            sol = root(fun, q_star[:s], jac=jac, method="hybr", options={"xtol": 1e-15})
+            sol = root(fun, q_star[:s], jac=jac, method="hybr", options={"xtol": ROOT_XTOL})
         except Exception:  # pragma: no cover - scipy failure modes
             return None
         if not np.all(np.isfinite(sol.x)):
             return None
         x = np.asarray(sol.x, dtype=float)
-        if np.linalg.norm(fun(x)) <= self.equilibrium_tol * self._gradient_scale():
+        if np.linalg.norm(fun(x)) <= self.equilibrium_tol * self.robot.gradient_scale():
             return x
         return None
 
     # ------------------------------------------------------------------ dynamic terms
-    def _terms(self, q: np.ndarray, v: np.ndarray) -> _Terms:
-        robot = self.robot
-        model, data = robot.model, robot.data
-        qp = robot._configuration(q)
-        M = pin.crba(model, data, qp)
-        M = np.triu(M) + np.triu(M, 1).T
-        C = np.array(pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v)))
-        M = robot._perm_matrix(M)
-        C = robot._perm_matrix(C)
-        grad_V = robot._potential_gradient(q, qp)
-        s = self._s
-        X = np.linalg.solve(M[s:, s:], M[s:, :s])
-        return _Terms(M, C, grad_V, X)
-
     def _gamma(self, X: np.ndarray) -> np.ndarray:
-        g = self.gains
-        return np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(self._m)])
+        return self.gains.output_matrix(X)
 
     def y_d(self, q: Any, v: Any) -> np.ndarray:
         """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. yd1), (m,)."""
-        q = self.robot._check_vector(q)
-        v = self.robot._check_vector(v, "v")
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
         X = self.robot.coupling_matrix(q)
         return self._gamma(X) @ v
 
@@ -532,7 +529,7 @@ class PIDPBC:
 
         computed as :math:`k_e I + K_D \\Gamma M^{-1} G` (the same matrix; both are tested).
         """
-        q = self.robot._check_vector(q)
+        q = self.robot.check_vector(q)
         M = self.robot.mass_matrix(q)
         s = self._s
         X = np.linalg.solve(M[s:, s:], M[s:, :s])
@@ -545,12 +542,12 @@ class PIDPBC:
 
     def derivative_drift(self, q: Any, v: Any) -> np.ndarray:
         """S(q, qdot) of eq. bfS: the part of K_D dy_d/dt that does not depend on u, (m,)."""
-        q = self.robot._check_vector(q)
-        v = self.robot._check_vector(v, "v")
-        t = self._terms(q, v)
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
+        t = self.robot.terms(q, v)
         g = self.gains
         return _kernels.drift_numpy(
-            t.M, t.C, t.grad_V, t.X, v, self._s, g.ka, g.ku, self.KD, self.cancel_potential
+            t.M, t.C, t.grad_V, t.coupling, v, self._s, g.ka, g.ku, self.KD, self.cancel_potential
         )
 
     def input_u(self, q: Any, tau: Any) -> np.ndarray:
@@ -573,14 +570,14 @@ class PIDPBC:
             GainError: K(q_u) singular at this state (A5 violated), naming q and det K.
         """
         robot = self.robot
-        q = robot._check_vector(q)
-        v = robot._check_vector(v, "v")
-        z1 = robot._check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", self._m)
+        q = robot.check_vector(q)
+        v = robot.check_vector(v, "v")
+        z1 = robot.check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", self._m)
         if self.derivative == "exact":
             tau, detK, _ = self._torque_exact(q, v, z1)
-            self._check_det(q, detK)
+            self.check_det(q, detK)
             return tau
-        z2 = None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m)
+        z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
         return self._torque_filtered(q, v, z1, z2)
 
     def _torque_filtered(
@@ -589,12 +586,14 @@ class PIDPBC:
         """Eq. appdif: k_e u = -K_P y_d - K_I z1 - K_D a (y_d - z2)."""
         if z2 is None:
             raise ConfigurationError("derivative='filtered' needs the filter state z2")
-        t = self._terms(q, v)
-        yd = self._gamma(t.X) @ v
+        t = self.robot.terms(q, v)
+        yd = self._gamma(t.coupling) @ v
         u = -(self.KP @ yd + self.KI @ z1 + self.KD @ (self.filter_a * (yd - z2))) / self.gains.ke
         return u + t.grad_V[self._s :] if self.cancel_potential else u
 
-    def _check_det(self, q: np.ndarray, detK: float) -> None:
+    def check_det(self, q: np.ndarray, detK: float) -> None:
+        """Raise :class:`~pidpbc_pin.GainError` naming q when det K(q_u) = ``detK`` is below
+        :data:`SINGULAR_GAIN_TOLERANCE` |k_e|^m (or NaN): A5 fails at this state."""
         if not (abs(detK) > self._det_floor):  # also catches NaN
             self._raise_singular(q, detK)
 
@@ -612,15 +611,15 @@ class PIDPBC:
         det K is ``nan`` for the filtered derivative (no K to invert).
         """
         robot = self.robot
-        q = robot._check_vector(q)
-        v = robot._check_vector(v, "v")
-        z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
+        q = robot.check_vector(q)
+        v = robot.check_vector(v, "v")
+        z1 = robot.check_vector(np.atleast_1d(z1), "z1", self._m)
         if self.derivative == "filtered":
-            z2 = None if z2 is None else robot._check_vector(np.atleast_1d(z2), "z2", self._m)
+            z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
             tau = self._torque_filtered(q, v, z1, z2)
             return tau, self.y_d(q, v), float("nan")
         tau, detK, yd = self._torque_exact(q, v, z1)
-        self._check_det(q, detK)
+        self.check_det(q, detK)
         return tau, yd, float(detK)
 
     def _torque_exact(
@@ -628,22 +627,18 @@ class PIDPBC:
     ) -> tuple[np.ndarray, float, np.ndarray]:
         """(tau, det K, y_d) of eq. bark from one call each of crba, Coriolis and gravity."""
         robot = self.robot
-        model, data = robot.model, robot.data
-        qp = robot._configuration(q)
-        Mu = pin.crba(model, data, qp)
-        C = pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v))
-        gp = pin.computeGeneralizedGravity(model, data, qp)
-        spring = robot._k * (q - robot._rest) if robot._has_springs else self._zero_n
+        Mu, C, gp, spring = robot.pinocchio_terms(q, v)
+        idx = robot.velocity_index
         kernel = _kernels.torque_exact_compiled
         if compiled and kernel is not None:
-            return kernel(Mu, C, gp, spring, robot._idx, v, z1, self._kparams, self._kgains)
+            return kernel(Mu, C, gp, spring, idx, v, z1, self._kparams, self._kgains)
         g = self.gains
         return _kernels.torque_exact_numpy(
             Mu,
             C,
             gp,
             spring,
-            robot._idx,
+            idx,
             v,
             z1,
             self._s,
@@ -668,28 +663,23 @@ class PIDPBC:
         return yd, None
 
     # ------------------------------------------------------------------ equilibrium assignment
-    def integrator_from_q(self, q: Any) -> np.ndarray:
-        """Static form of the integrator (eq. z11 with z1(0) of eq. z10), (m,).
+    def initial_integrator(self, q: Any) -> np.ndarray:
+        """z1(0) of eq. z10 that assigns the equilibrium q* (Prop. 2), (m,); at any q, the
+        static form of the integrator (eq. z11), which the integrator keeps along the
+        closed loop.
 
         .. math::
 
             z_1(q) = k_a (q_a - q_a^\\star) + (k_a - k_u) [V_N(q_u) - V_N(q_u^\\star)] + z_1^\\star,
 
-        with :math:`z_1^\\star = 0` with cancellation and :math:`-k_e K_I^{-1} s_a` without.
+        with :math:`z_1^\\star = 0` with cancellation and :math:`-k_e K_I^{-1} s_a` without
+        (see :attr:`z1_equilibrium`).
         """
-        q = self.robot._check_vector(q)
+        q = self.robot.check_vector(q)
         s = self._s
         g = self.gains
         VN = self.robot.coupling_potential(q[:s])
         return g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
-
-    def initial_integrator(self, q0: Any) -> np.ndarray:
-        """z1(0) of eq. z10 that assigns the equilibrium q* (Prop. 2), (m,).
-
-        Without cancellation of V_a the value is shifted by :math:`-k_e K_I^{-1} s_a`
-        (see :attr:`z1_equilibrium`).
-        """
-        return self.integrator_from_q(q0)
 
     def initial_filter_state(self, q0: Any, v0: Any) -> np.ndarray | None:
         """z2(0) = y_d(0) for the filtered derivative (the estimate starts at 0); else None."""
@@ -698,12 +688,12 @@ class PIDPBC:
         return self.y_d(q0, v0)
 
     def static_torque(self, q: Any, v: Any, z2: Any = None) -> np.ndarray:
-        """Torque of the static state feedback where z1 = :meth:`integrator_from_q` (q)."""
-        return self.torque(q, v, self.integrator_from_q(q), z2)
+        """Torque of the static state feedback where z1 = :meth:`initial_integrator` (q)."""
+        return self.torque(q, v, self.initial_integrator(q), z2)
 
     def with_setpoint(self, q_star: Any) -> PIDPBC:
         """The same controller for another equilibrium (validated; gains unchanged)."""
-        return type(self)(
+        new = type(self)(
             self.robot,
             self.gains,
             q_star,
@@ -714,7 +704,9 @@ class PIDPBC:
             equilibrium_tol=self.equilibrium_tol,
             assumption_tol=self.assumption_tol,
             _report=self.report,
-        )._in_form(self.form)
+        )
+        new.form = self.form
+        return new
 
     def integrator_jump(self, q_star_new: Any) -> np.ndarray:
         """Change of z1 at a set-point change q* -> q*' (m,).
@@ -728,7 +720,7 @@ class PIDPBC:
                 - (k_a - k_u)[V_N(q_u^{\\star\\prime}) - V_N(q_u^\\star)]
                 + (z_1^{\\star\\prime} - z_1^\\star),
 
-        so that the integrator form keeps z1 = :meth:`integrator_from_q` of the new
+        so that the integrator form keeps z1 = :meth:`initial_integrator` of the new
         controller (the static form needs no jump).
         """
         new = self.with_setpoint(q_star_new)
@@ -736,8 +728,8 @@ class PIDPBC:
         g = self.gains
         return (
             -g.ka * (new.q_star[s:] - self.q_star[s:])
-            - (g.ka - g.ku) * (new._VN_star - self._VN_star)
-            + (new._z1_eq - self._z1_eq)
+            - (g.ka - g.ku) * (new.coupling_potential_star - self._VN_star)
+            + (new.z1_equilibrium - self._z1_eq)
         )
 
     # ------------------------------------------------------------------ Lyapunov terms
@@ -772,15 +764,15 @@ class PIDPBC:
             V_d = k_e k_u V_u(q_u) + \\tfrac12 \\| k_a (q_a - q_a^\\star)
                   + (k_a - k_u)[V_N(q_u) - V_N(q_u^\\star)] \\|^2_{K_I}.
         """
-        q = self.robot._check_vector(q)
+        q = self.robot.check_vector(q)
         s = self._s
         g = self.gains
-        w = self.integrator_from_q(q) - self._z1_eq
+        w = self.initial_integrator(q) - self._z1_eq
         return g.ke * g.ku * self.robot.unactuated_potential(q[:s]) + 0.5 * float(w @ self.KI @ w)
 
     def lyapunov(self, q: Any, v: Any) -> float:
         """H_d(q, qdot) = 1/2 qdot^T M_d qdot + V_d(q) (eq. tilhd with eq. vdph)."""
-        v = self.robot._check_vector(v, "v")
+        v = self.robot.check_vector(v, "v")
         return 0.5 * float(v @ self.desired_inertia(q) @ v) + self.desired_potential(q)
 
     def storage(self, q: Any, v: Any, z1: Any) -> float:
@@ -795,9 +787,9 @@ class PIDPBC:
         docs/paper-notes.md on the sign of eq. V0); then U - H_d is a constant.
         """
         robot = self.robot
-        q = robot._check_vector(q)
-        v = robot._check_vector(v, "v")
-        z1 = robot._check_vector(np.atleast_1d(z1), "z1", self._m)
+        q = robot.check_vector(q)
+        v = robot.check_vector(v, "v")
+        z1 = robot.check_vector(np.atleast_1d(z1), "z1", self._m)
         g = self.gains
         H_u, H_a = robot.storage_functions(q, v)
         if not self.cancel_potential:
@@ -834,135 +826,20 @@ class PIDPBC:
           bandwidth. A5 is reported but not required.
 
         Returns a :class:`GainReport` (the same form as the checker's report).
+
+        Raises:
+            ConfigurationError: invalid ``samples`` (at most
+                :data:`~pidpbc_pin.validation.MAX_SAMPLES`), ``domain`` or ``seed``.
         """
-        from .assumptions import AssumptionResult, _check_samples, _check_seed, _resolve_domain
-
         robot = self.robot
-        g = self.gains
-        s, m = self._s, self._m
-        samples = _check_samples(samples)
-        if samples > MAX_GAIN_SAMPLES:
-            raise ConfigurationError(
-                f"samples = {samples} exceeds the limit MAX_GAIN_SAMPLES = {MAX_GAIN_SAMPLES} "
-                "of check_gains (each sample costs a few quadratures of V_N)"
-            )
-        seed = _check_seed(seed)
-        box = _resolve_domain(robot, domain)
+        samples = validation.samples(samples)
+        seed = validation.seed(seed)
+        box = validation.domain(robot, domain)
         qs = np.random.default_rng(seed).uniform(box[0], box[1], size=(samples, robot.n))
-
-        results = []
-        # A5
-        dets = np.array([self.det_gain(q) for q in qs])
-        scale = abs(g.ke) ** m
-        margin = float(np.min(np.abs(dets)) / scale)
-        worst = qs[int(np.argmin(np.abs(dets)))]
-        same_sign = bool(np.all(dets > 0) or np.all(dets < 0))
-        tol = 1e-6
-        msg = (
-            f"det K in [{dets.min():.4g}, {dets.max():.4g}] on the samples; min |det K|/|ke|^m"
-            f" = {margin:.3g}"
-        )
-        if not same_sign:
-            msg += "; det K changes sign, so it crosses 0 inside the domain"
+        results = [_a5(self, qs)]
         if self.derivative == "filtered":
-            msg += " (not needed by the filtered derivative, which inverts no K; see 'filter')"
-            holds5 = True
-        else:
-            holds5 = same_sign and margin > tol
-        results.append(
-            AssumptionResult(
-                "A5",
-                "det K(q_u) != 0 (well-posedness)",
-                holds5,
-                margin,
-                tol,
-                worst,
-                msg,
-                sense=">=",
-            )
-        )
-        if self.derivative == "filtered":
-            # Fast mode of the approximate differentiator: with e = y_d - z2,
-            # de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms); it must decay.
-            a, b = self.filter_a, self.filter_b
-            lam = np.array(
-                [
-                    np.linalg.eigvals(
-                        b * np.eye(m) + (a / g.ke) * (self.nonlinear_gain(q) - g.ke * np.eye(m))
-                    ).real.min()
-                    for q in qs
-                ]
-            )
-            fmargin = float(lam.min() / b)
-            results.append(
-                AssumptionResult(
-                    "filter",
-                    "fast mode of the filtered derivative (eq. appdif) decays",
-                    bool(fmargin > 0),
-                    fmargin,
-                    0.0,
-                    qs[int(np.argmin(lam))],
-                    f"min Re eig(b I + (a/ke)(K - ke I))/b = {fmargin:.3g} with (a, b) = "
-                    f"({a:g}, {b:g}); for a = b this asks K(q_u)/ke to have eigenvalues with "
-                    "positive real parts",
-                    sense=">=",
-                )
-            )
-        # A7: M_d > 0
-        ratios = []
-        for q in qs:
-            w = np.linalg.eigvalsh(self.desired_inertia(q))
-            ratios.append(w[0] / max(abs(w[-1]), 1e-300))
-        ratios_a = np.array(ratios)
-        i_worst = int(np.argmin(ratios_a))
-        md_ok = bool(ratios_a.min() > 0)
-        # A7: V_d isolated minimum at q*
-        X = robot.coupling_matrix(self.q_star)
-        J = np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(m)])
-        H = J.T @ self.KI @ J
-        Hv = robot.potential_hessian(self.q_star)
-        H[:s, :s] += g.ke * g.ku * Hv[:s, :s]
-        wH = np.linalg.eigvalsh(H)
-        hess_ok = bool(wH[0] > 1e-12 * max(abs(wH[-1]), 1e-300))
-        Vd_star = self.desired_potential(self.q_star)
-        Vd = np.array([self.desired_potential(q) for q in qs])
-        below = Vd < Vd_star - 1e-12 * max(1.0, abs(Vd_star))
-        vd_global = not bool(np.any(below))
-        holds7 = md_ok and hess_ok
-        msg7 = (
-            f"min eig(M_d)/max eig(M_d) = {ratios_a.min():.3g} over the samples; "
-            f"Hessian of V_d at q* has eigenvalues in [{wH[0]:.4g}, {wH[-1]:.4g}]"
-        )
-        if vd_global:
-            msg7 += "; V_d(q) > V_d(q*) on every sample"
-        else:
-            msg7 += f"; V_d(q) < V_d(q*) on {int(below.sum())} samples (minimum only local)"
-        worst7 = qs[i_worst] if not md_ok else (None if hess_ok else self.q_star.copy())
-        results.append(
-            AssumptionResult(
-                "A7",
-                "M_d(q_u) > 0 and V_d with an isolated minimum at q*",
-                holds7,
-                float(min(ratios_a.min(), wH[0] / max(abs(wH[-1]), 1e-300))),
-                0.0,
-                worst7,
-                msg7,
-                sense=">=",
-            )
-        )
-        signs = {np.sign(g.ke), np.sign(g.ka), np.sign(g.ku)}
-        results.append(
-            AssumptionResult(
-                "Lemma1",
-                "sign(ke) = sign(ka) = sign(ku) (eq. sigcon, passivity of the loop)",
-                len(signs) == 1,
-                0.0 if len(signs) == 1 else 1.0,
-                0.0,
-                None,
-                f"ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}",
-                structural=True,
-            )
-        )
+            results.append(_filter(self, qs))
+        results += [_a7(self, qs), _lemma1(self.gains)]
         return GainReport(
             results=tuple(results),
             samples=len(qs),
@@ -988,10 +865,6 @@ class PIDPBC:
             state.pop(key, None)
         return state
 
-    def _in_form(self, form: str) -> PIDPBC:
-        self.form = form
-        return self
-
     def with_form(self, form: str) -> PIDPBC:
         """The same law with z1 integrated (``"integrator"``) or from eq. z11 (``"static"``)."""
         if form not in ("integrator", "static"):
@@ -1001,7 +874,8 @@ class PIDPBC:
         new = copy.copy(self)
         for key in ("_law", "_last_det", "control_unchecked"):  # bound to the form
             new.__dict__.pop(key, None)
-        return new._in_form(form)
+        new.form = form
+        return new
 
     @property
     def stop_status(self) -> str | None:
@@ -1022,7 +896,7 @@ class PIDPBC:
             if z1 is None:
                 parts.append(self.initial_integrator(q0))
             else:
-                parts.append(robot._check_vector(np.atleast_1d(np.asarray(z1, float)), "z1_0", m))
+                parts.append(robot.check_vector(np.atleast_1d(np.asarray(z1, float)), "z1_0", m))
         elif z1 is not None:
             raise ConfigurationError(
                 "z1_0 cannot be given with form='static': the static form sets z1 from q "
@@ -1032,7 +906,7 @@ class PIDPBC:
             if z2 is None:
                 parts.append(self.initial_filter_state(q0, v0))
             else:
-                parts.append(robot._check_vector(np.atleast_1d(np.asarray(z2, float)), "z2_0", m))
+                parts.append(robot.check_vector(np.atleast_1d(np.asarray(z2, float)), "z2_0", m))
         elif z2 is not None:
             raise ConfigurationError("z2_0 is given but the controller uses derivative='exact'")
         return np.concatenate(parts) if parts else np.zeros(0)
@@ -1043,7 +917,7 @@ class PIDPBC:
             z1 = xi[:m]
             z2 = xi[m:] if self.derivative == "filtered" else None
         else:
-            z1 = self.integrator_from_q(q)
+            z1 = self.initial_integrator(q)
             z2 = xi if self.derivative == "filtered" else None
         return z1, z2
 
@@ -1053,8 +927,8 @@ class PIDPBC:
         if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
             robot = self.robot
             return self.control_unchecked(
-                robot._check_vector(q), robot._check_vector(v, "v"),
-                robot._check_vector(xi, "xi", self._m),
+                robot.check_vector(q), robot.check_vector(v, "v"),
+                robot.check_vector(xi, "xi", self._m),
             )
         z1, z2 = self._parts(q, xi)
         tau, yd, _ = self.evaluate(q, v, z1, z2)
@@ -1081,17 +955,17 @@ class PIDPBC:
             return self.control
         robot = self.robot
         kernel = _kernels.torque_exact_compiled
-        if kernel is None or not robot._plain_config or robot._has_springs:
+        if kernel is None or robot.has_continuous_joints or robot.has_springs:
 
             def law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> Any:
                 tau, detK, yd = self._torque_exact(q, v, xi)
-                self._check_det(q, detK)
+                self.check_det(q, detK)
                 self._last_det = (q.copy(), detK)
                 return tau, yd
 
             return law
-        model, data, idx, zero = robot.model, robot.data, robot._idx, self._zero_n
-        inv = None if robot._identity_order else robot._inv_idx
+        model, data, idx, zero = robot.model, robot.data, robot.velocity_index, self._zero_n
+        inv = robot.tangent_index
         params, gains, floor = self._kparams, self._kgains, self._det_floor
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity
@@ -1165,7 +1039,7 @@ class PIDPBC:
             z1 = xi[:m] if memory is None else xi[:m] + 0.5 * T * (memory + y_k)
             parts.append(z1)
         else:
-            z1 = np.asarray(self.integrator_from_q(q), dtype=float)
+            z1 = np.asarray(self.initial_integrator(q), dtype=float)
         z2 = None
         if self.derivative == "filtered":
             z2 = xi[-m:]
@@ -1182,19 +1056,19 @@ class PIDPBC:
         """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
         not depend on z1), the torque from a second call at the updated z1."""
         robot, m = self.robot, self._m
-        q = robot._check_vector(q)
-        v = robot._check_vector(v, "v")
+        q = robot.check_vector(q)
+        v = robot.check_vector(v, "v")
         if self.form == "integrator":
-            z_prev = robot._check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
+            z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
             tau, detK, y_k = self._torque_exact(q, v, z_prev)
             if memory is not None:
                 tau, detK, _ = self._torque_exact(q, v, z_prev + 0.5 * T * (memory + y_k))
                 z_prev = z_prev + 0.5 * T * (memory + y_k)
             new_xi = z_prev
         else:
-            tau, detK, y_k = self._torque_exact(q, v, self.integrator_from_q(q))
+            tau, detK, y_k = self._torque_exact(q, v, self.initial_integrator(q))
             new_xi = np.zeros(0)
-        self._check_det(q, detK)
+        self.check_det(q, detK)
         self._last_det = (q.copy(), float(detK))  # for stop_margin
         return tau, new_xi, y_k
 
@@ -1304,18 +1178,133 @@ class PIDPBC:
         return DiscretePIDPBC(self, dt, torque_limits=torque_limits, anti_windup=anti_windup)
 
 
+# ---------------------------------------------------------------------------- gain conditions
+def _a5(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
+    """A5: det K(q_u) of one sign on the samples and min |det K| / |k_e|^m > A5_MARGIN."""
+    dets = np.array([ctrl.det_gain(q) for q in qs])
+    margin = float(np.min(np.abs(dets)) / abs(ctrl.gains.ke) ** ctrl.robot.m)
+    same_sign = bool(np.all(dets > 0) or np.all(dets < 0))
+    msg = (
+        f"det K in [{dets.min():.4g}, {dets.max():.4g}] on the samples; min |det K|/|ke|^m"
+        f" = {margin:.3g}"
+    )
+    if not same_sign:
+        msg += "; det K changes sign, so it crosses 0 inside the domain"
+    if ctrl.derivative == "filtered":
+        msg += " (not needed by the filtered derivative, which inverts no K; see 'filter')"
+        holds = True
+    else:
+        holds = same_sign and margin > A5_MARGIN
+    worst = qs[int(np.argmin(np.abs(dets)))]
+    return AssumptionResult("A5", "det K(q_u) != 0 (well-posedness)", holds, margin,
+                            A5_MARGIN, worst, msg, sense=">=")
+
+
+def _filter(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
+    """The fast mode of the approximate differentiator decays: with e = y_d - z2,
+    de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms)."""
+    g, m = ctrl.gains, ctrl.robot.m
+    a, b = ctrl.filter_a, ctrl.filter_b
+    eye = np.eye(m)
+    lam = np.array([
+        np.linalg.eigvals(b * eye + (a / g.ke) * (ctrl.nonlinear_gain(q) - g.ke * eye)).real.min()
+        for q in qs
+    ])
+    margin = float(lam.min() / b)
+    return AssumptionResult(
+        "filter",
+        "fast mode of the filtered derivative (eq. appdif) decays",
+        bool(margin > 0),
+        margin,
+        0.0,
+        qs[int(np.argmin(lam))],
+        f"min Re eig(b I + (a/ke)(K - ke I))/b = {margin:.3g} with (a, b) = "
+        f"({a:g}, {b:g}); for a = b this asks K(q_u)/ke to have eigenvalues with "
+        "positive real parts",
+        sense=">=",
+    )
+
+
+def _vd_hessian(ctrl: PIDPBC) -> np.ndarray:
+    """Hessian of V_d at q*: k_e k_u grad^2 V_u(q_u*) (+) 0 + J^T K_I J with J = Gamma(q_u*)."""
+    robot, g, s = ctrl.robot, ctrl.gains, ctrl.robot.s
+    J = g.output_matrix(robot.coupling_matrix(ctrl.q_star))
+    H = J.T @ ctrl.KI @ J
+    H[:s, :s] += g.ke * g.ku * robot.potential_hessian(ctrl.q_star)[:s, :s]
+    return H
+
+
+def _a7(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
+    """A7: M_d(q_u) > 0 on the samples and V_d with an isolated minimum at q* (Hessian
+    positive definite); V_d(q) < V_d(q*) on a sample makes the minimum only local."""
+    ratios = []
+    for q in qs:
+        w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
+        ratios.append(w[0] / max(abs(w[-1]), SCALE_FLOOR))
+    ratios_a = np.array(ratios)
+    md_ok = bool(ratios_a.min() > 0)
+    wH = np.linalg.eigvalsh(_vd_hessian(ctrl))
+    hess_ratio = wH[0] / max(abs(wH[-1]), SCALE_FLOOR)
+    hess_ok = bool(hess_ratio > HESSIAN_RTOL)
+    Vd_star = ctrl.desired_potential(ctrl.q_star)
+    Vd = np.array([ctrl.desired_potential(q) for q in qs])
+    below = Vd < Vd_star - VD_RTOL * max(1.0, abs(Vd_star))
+    msg = (
+        f"min eig(M_d)/max eig(M_d) = {ratios_a.min():.3g} over the samples; "
+        f"Hessian of V_d at q* has eigenvalues in [{wH[0]:.4g}, {wH[-1]:.4g}]"
+    )
+    if not np.any(below):
+        msg += "; V_d(q) > V_d(q*) on every sample"
+    else:
+        msg += f"; V_d(q) < V_d(q*) on {int(below.sum())} samples (minimum only local)"
+    worst = qs[int(np.argmin(ratios_a))] if not md_ok else (
+        None if hess_ok else ctrl.q_star.copy()
+    )
+    return AssumptionResult(
+        "A7",
+        "M_d(q_u) > 0 and V_d with an isolated minimum at q*",
+        md_ok and hess_ok,
+        float(min(ratios_a.min(), hess_ratio)),
+        0.0,
+        worst,
+        msg,
+        sense=">=",
+    )
+
+
+def _lemma1(g: Gains) -> AssumptionResult:
+    """Lemma 1: sign(k_e) = sign(k_a) = sign(k_u) (eq. sigcon), structural."""
+    same = len({np.sign(g.ke), np.sign(g.ka), np.sign(g.ku)}) == 1
+    return AssumptionResult(
+        "Lemma1",
+        "sign(ke) = sign(ka) = sign(ku) (eq. sigcon, passivity of the loop)",
+        same,
+        0.0 if same else 1.0,
+        0.0,
+        None,
+        f"ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}",
+        structural=True,
+    )
+
+
 @dataclass(frozen=True, repr=False)
-class GainReport:
+class GainReport(CheckReport):
     """Result of :meth:`PIDPBC.check_gains`: A5, A7 and the sign condition of Lemma 1.
 
     Attributes:
-        results: :class:`~pidpbc_pin.assumptions.AssumptionResult` for "A5", "A7", "Lemma1".
+        results: :class:`~pidpbc_pin.assumptions.AssumptionResult` for "A5", ["filter",]
+            "A7", "Lemma1".
         samples, seed, domain: the seeded samples of the box (lower, upper) they rest on.
         robot_name, coordinate_names: the robot and its coordinate order.
         controller: description of the controller checked.
+
+    Look-up, iteration, rendering and ``to_dict`` come from
+    :class:`~pidpbc_pin.reports.CheckReport`.
     """
 
-    results: tuple[Any, ...]
+    _css = "pidpbc-gains"
+
+    results: tuple[AssumptionResult, ...]
     samples: int
     seed: int
     domain: tuple[np.ndarray, np.ndarray]
@@ -1323,79 +1312,40 @@ class GainReport:
     coordinate_names: tuple[str, ...]
     controller: str
 
-    def __getitem__(self, name: str) -> Any:
-        for r in self.results:
-            if r.name == name:
-                return r
-        raise KeyError(
-            f"no condition {name!r}; checked: " + ", ".join(r.name for r in self.results)
-        )
-
-    def __iter__(self) -> Any:
-        return iter(self.results)
-
-    def __repr__(self) -> str:
-        verdicts = " ".join(f"{r.name}={'yes' if r.holds else 'no'}" for r in self.results)
-        return (
-            f"GainReport({self.robot_name!r}, lyapunov_stable={self.lyapunov_stable}, "
-            f"{verdicts}, samples={self.samples}, seed={self.seed})"
-        )
+    def __post_init__(self) -> None:
+        check_fields(self)
+        if not isinstance(self.controller, str):
+            raise ConfigurationError(
+                "GainReport(controller=...) must be a str, got "
+                f"{type(self.controller).__name__} {self.controller!r:.60}"
+            )
+        missing = [c for c in ("A5", "A7") if c not in {r.name for r in self.results}]
+        if missing:
+            raise ConfigurationError(
+                f"GainReport(results=...) must hold A5 and A7; missing {', '.join(missing)}"
+            )
 
     @property
     def lyapunov_stable(self) -> bool:
         """A5 and A7 hold on the samples: Prop. 3 gives a stable equilibrium."""
         return bool(self["A5"].holds and self["A7"].holds)
 
-    def _footer(self) -> str:
-        from .assumptions import domain_text
+    def raise_if_not_stable(self) -> None:
+        """Raise :class:`~pidpbc_pin.GainError` for the first of A5, A7 that fails."""
+        self.raise_if_failed(("A5", "A7"))
 
-        box = domain_text(self.coordinate_names, self.domain)
-        return (
-            f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if self.lyapunov_stable else 'no'}."
-            f"\nEvidence on {self.samples} seeded samples (seed {self.seed}) of the domain {box}; "
-            "not a proof."
+    # ------------------------------------------------------------------ hooks
+    def _failure(self, r: AssumptionResult) -> PidPbcError:
+        return GainError(f"gain condition {r.name} fails: {r.message}")
+
+    def _title(self) -> str:
+        return f"Gain conditions of Romero et al. 2018 for {self.controller}"
+
+    def _verdict(self) -> tuple[str, bool, str]:
+        ok = self.lyapunov_stable
+        return "lyapunov_stable", ok, (
+            f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}."
         )
 
-    def __str__(self) -> str:
-        lines = [f"Gain conditions of Romero et al. 2018 for {self.controller}"]
-        for r in self.results:
-            worst = (
-                "-" if r.worst_q is None else np.array2string(np.asarray(r.worst_q), precision=3)
-            )
-            lines.append(
-                f"  {r.name:<7} {'yes' if r.holds else 'NO ':<4} residual {r.residual:<10.3g} "
-                f"worst q {worst:<20} {r.message}"
-            )
-        return "\n".join(lines + ["", self._footer()])
-
-    def _repr_html_(self) -> str:
-        import html
-
-        esc = html.escape
-        rows = "".join(
-            f"<tr><td title='{esc(r.description)}'>{esc(r.name)}</td>"
-            f"<td style='color:{'#1a7f37' if r.holds else '#cf222e'}'>"
-            f"{'yes' if r.holds else 'no'}</td>"
-            f"<td>{r.residual:.3g}</td><td>{esc(r.message)}</td></tr>"
-            for r in self.results
-        )
-        foot = "".join(f"<p>{esc(x)}</p>" for x in self._footer().split("\n"))
-        return (
-            f"<div class='pidpbc-gains'><p>Gain conditions for {esc(self.controller)}</p>"
-            "<table><thead><tr><th>condition</th><th>holds</th><th>residual</th><th>message"
-            f"</th></tr></thead><tbody>{rows}</tbody></table>{foot}</div>"
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary."""
-        lo, hi = self.domain
-        return {
-            "controller": self.controller,
-            "robot": self.robot_name,
-            "coordinates": list(self.coordinate_names),
-            "samples": self.samples,
-            "seed": self.seed,
-            "domain": {"lower": [float(x) for x in lo], "upper": [float(x) for x in hi]},
-            "lyapunov_stable": self.lyapunov_stable,
-            "results": [r.to_dict() for r in self.results],
-        }
+    def _extra_dict(self) -> dict[str, Any]:
+        return {"controller": self.controller}

@@ -59,7 +59,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from . import _kernels, validation
 from .errors import ConfigurationError
 
 __all__ = ["ANTI_WINDUP", "DT_RANGE", "DiscretePIDPBC"]
@@ -220,13 +220,13 @@ class DiscretePIDPBC:
         torque_limits: Any = None,
         anti_windup: str | None = "conditional",
     ) -> None:
-        from .controller import PIDPBC, _positive
+        from .controller import PIDPBC
 
         if not isinstance(controller, PIDPBC):
             raise ConfigurationError(
                 f"controller must be a pidpbc_pin.PIDPBC, got {type(controller).__name__}"
             )
-        dt = _positive("dt", dt)
+        dt = validation.positive("dt", dt)
         if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
             raise ConfigurationError(
                 f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, "
@@ -298,22 +298,21 @@ class DiscretePIDPBC:
             q0: configuration (n,) [m]/[rad]; v0: velocity (n,), default zero.
             z1, z2: explicit initial states (m,) instead of the defaults.
         """
-        from .controller import _state_vector
-
+        state_vector = validation.state_vector
         c = self._ctrl
         robot = c.robot
-        q0 = _state_vector(robot, q0, "q0")
-        v0 = np.zeros(self._n) if v0 is None else _state_vector(robot, v0, "v0")
+        q0 = state_vector(robot, q0, "q0")
+        v0 = np.zeros(self._n) if v0 is None else state_vector(robot, v0, "v0")
         z1v = (
             np.asarray(c.initial_integrator(q0), dtype=float)
             if z1 is None
-            else _state_vector(robot, np.atleast_1d(z1) if _numeric(z1) else z1, "z1", self._m)
+            else state_vector(robot, np.atleast_1d(z1) if _numeric(z1) else z1, "z1", self._m)
         )
         if c.derivative == "filtered":
             z2v = (
                 np.asarray(c.initial_filter_state(q0, v0), dtype=float)
                 if z2 is None
-                else _state_vector(robot, np.atleast_1d(z2) if _numeric(z2) else z2, "z2", self._m)
+                else state_vector(robot, np.atleast_1d(z2) if _numeric(z2) else z2, "z2", self._m)
             )
         elif z2 is not None:
             raise ConfigurationError("z2 is only for derivative='filtered'")
@@ -399,20 +398,11 @@ class DiscretePIDPBC:
             and math.isfinite(x.dot(x))
         ):
             return x
-        from .controller import _state_vector
-
-        return _state_vector(self._ctrl.robot, x, what)
+        return validation.state_vector(self._ctrl.robot, x, what)
 
     def _dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[Any, Any, Any, Any]:
         """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
-        robot = self._ctrl.robot
-        model, data = robot.model, robot.data
-        qp = robot._configuration(q)
-        Mu = pin.crba(model, data, qp)
-        C = pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v))
-        gp = pin.computeGeneralizedGravity(model, data, qp)
-        spring = robot._k * (q - robot._rest) if robot._has_springs else self._ctrl._zero_n
-        return Mu, C, gp, spring
+        return self._ctrl.robot.pinocchio_terms(q, v)
 
     def _advance(
         self, terms: Any, q: np.ndarray, v: np.ndarray, first: bool
@@ -424,14 +414,16 @@ class DiscretePIDPBC:
             y = np.asarray(self._ctrl.y_d(q, v), dtype=float)
             return y, (self._z1_pid.copy() if first else self._z1_pid + h * (y_prev + y))
         c = self._ctrl
-        return _output_compiled(terms[0], c.robot._idx, v, self._s, c.gains.ka, c.gains.ku,
+        return _output_compiled(terms[0], c.robot.velocity_index, v, self._s, c.gains.ka,
+                                c.gains.ku,
                                 self._z1_pid, y_prev, h, first)
 
     def _kernel(self, terms: Any, v: np.ndarray, z1: np.ndarray) -> Any:
         c = self._ctrl
         Mu, C, gp, spring = terms
+        params, gains = c.kernel_parameters
         return _kernels.torque_exact_compiled(
-            Mu, C, gp, spring, c.robot._idx, v, z1, c._kparams, c._kgains
+            Mu, C, gp, spring, c.robot.velocity_index, v, z1, params, gains
         )
 
     def _law(self, terms: Any, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: Any) -> Any:
@@ -440,7 +432,7 @@ class DiscretePIDPBC:
         if terms is None:
             return np.asarray(c.evaluate(q, v, z1, z2)[0], dtype=float)
         tau, detK, _ = self._kernel(terms, v, z1)
-        c._check_det(q, detK)
+        c.check_det(q, detK)
         return tau
 
 

@@ -31,6 +31,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import types
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
@@ -41,17 +42,103 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from . import _urdf
+from . import _urdf, validation
 from ._urdf import INERTIA_RTOL
 from .errors import ActuationError, ConfigurationError, MeshNotFoundWarning, URDFError
 
-__all__ = ["DEFAULT_PRISMATIC_SPAN", "INERTIA_RTOL", "Robot", "Spring"]
+__all__ = [
+    "COUPLING_EPSABS",
+    "COUPLING_EPSREL",
+    "DEFAULT_PRISMATIC_SPAN",
+    "DynamicTerms",
+    "GRADIENT_SCALE_FLOOR",
+    "GRADIENT_SCALE_SAMPLES",
+    "INERTIA_RTOL",
+    "MASS_MATRIX_RTOL",
+    "NO_LIMIT",
+    "PINOCCHIO_NO_LIMIT",
+    "Robot",
+    "SCALE_FLOOR",
+    "Spring",
+    "joint_ids",
+    "symmetrize_upper",
+]
 
 #: Half-width [m] of the default sampling box of a prismatic joint without finite limits.
 DEFAULT_PRISMATIC_SPAN = 1.0
 
-#: Joint limits larger than this (in absolute value) are treated as "no limit".
-_UNLIMITED = 1e3
+#: Position limits larger than this in absolute value [rad] or [m] are treated as "no limit"
+#: (URDF exporters write 1e16, 3.4e38 or 1e30 for an unlimited joint).
+NO_LIMIT = 1e3
+
+#: Effort and velocity limits of the ``pinocchio.Model`` at or beyond this are Pinocchio's
+#: "no limit" (its default is the largest float64).
+PINOCCHIO_NO_LIMIT = 1e300
+
+#: Relative threshold on the smallest eigenvalue of M(q) (relative to its largest diagonal
+#: entry) under which the inertia matrix counts as singular when a robot is built.
+MASS_MATRIX_RTOL = 1e-10
+
+#: Absolute [rad or m] and relative tolerances of the quadrature of V_N
+#: (:meth:`Robot.coupling_potential`).
+COUPLING_EPSABS = 1e-13
+COUPLING_EPSREL = 1e-12
+
+#: Gauss-Legendre node counts of the two quadratures of V_N compared before falling back
+#: to adaptive quadrature.
+COUPLING_NODES = (12, 24)
+
+#: Number of seeded samples of the default domain behind :meth:`Robot.gradient_scale`.
+GRADIENT_SCALE_SAMPLES = 16
+
+#: Floor [N m or N] of :meth:`Robot.gradient_scale` (a robot without gravity or springs).
+GRADIENT_SCALE_FLOOR = 1e-12
+
+#: Floor of a scale that a residual is divided by, so that an all-zero quantity gives 0/floor
+#: instead of 0/0.
+SCALE_FLOOR = 1e-300
+
+
+def symmetrize_upper(upper: np.ndarray) -> np.ndarray:
+    """The symmetric matrix whose upper triangle ``upper`` holds (the last two axes).
+
+    ``pin.crba`` and ``pin.computeMinverse`` fill only the upper triangle of M and
+    :math:`M^{-1}`; this mirrors it: :math:`S = \\mathrm{triu}(U) + \\mathrm{triu}(U, 1)^\\top`.
+    Works on one matrix (n, n) or a stack (N, n, n).
+    """
+    up = np.asarray(upper)
+    return np.triu(up) + np.swapaxes(np.triu(up, 1), -1, -2)
+
+
+def joint_ids(model: pin.Model) -> dict[str, int]:
+    """Joint name -> Pinocchio joint id of a model's joints (the universe, id 0, left out)."""
+    return {model.names[j]: j for j in range(1, model.njoints)}
+
+
+@dataclass(frozen=True)
+class DynamicTerms:
+    """M(q), C(q, v) and grad V(q) at one state, in the paper's order q = (q_u, q_a).
+
+    From one ``pin.crba`` (symmetrised), one ``pin.computeCoriolisMatrix`` and one
+    ``pin.computeGeneralizedGravity`` (plus the springs): see :meth:`Robot.terms`.
+
+    Attributes:
+        M: inertia matrix (n, n) [kg, kg m, kg m^2].
+        C: Coriolis matrix (n, n), Christoffel-based, so that dM/dt = C + C^T.
+        grad_V: gradient of the potential (n,) [N] or [N m].
+        s: number of unactuated coordinates (the split of the blocks).
+    """
+
+    M: np.ndarray
+    C: np.ndarray
+    grad_V: np.ndarray
+    s: int
+
+    @property
+    def coupling(self) -> np.ndarray:
+        """:math:`m_{aa}^{-1} m_{au}`, (m, s) (eq. outlag)."""
+        s = self.s
+        return np.linalg.solve(self.M[s:, s:], self.M[s:, :s])
 
 
 @dataclass(frozen=True)
@@ -95,7 +182,7 @@ def _check_actuated_names(actuated: Any) -> list[str]:
 def _check_gravity(gravity: Any) -> np.ndarray:
     try:
         g = np.asarray(gravity, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         g = None
     if g is None or g.shape != (3,) or not np.all(np.isfinite(g)):
         raise ConfigurationError(
@@ -127,6 +214,91 @@ def _check_spring(jname: str, spec: Any) -> Spring:
     return sp
 
 
+#: Pinocchio joint types of the class, by kind: one-DOF revolute (bounded angle), continuous
+#: (unbounded angle, ``(cos, sin)`` in the configuration: nq = 2, nv = 1) and prismatic.
+_JOINT_KINDS: tuple[tuple[str, tuple[type, ...]], ...] = (
+    ("revolute", (pin.JointModelRX, pin.JointModelRY, pin.JointModelRZ,
+                  pin.JointModelRevoluteUnaligned)),
+    ("continuous", (pin.JointModelRUBX, pin.JointModelRUBY, pin.JointModelRUBZ,
+                    pin.JointModelRevoluteUnboundedUnaligned)),
+    ("prismatic", (pin.JointModelPX, pin.JointModelPY, pin.JointModelPZ,
+                   pin.JointModelPrismaticUnaligned)),
+)
+
+
+def _joint_kind(jm: Any) -> str | None:
+    """"revolute", "continuous" or "prismatic" from the joint model's concrete type; None
+    for any other type (helical, spherical, planar, free-flyer, composite...)."""
+    concrete = jm.extract()
+    for kind, classes in _JOINT_KINDS:
+        if isinstance(concrete, classes):
+            return kind
+    return None
+
+
+def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], list[str]]:
+    """Names and kinds of the model's joints, each checked to be one-DOF (A1).
+
+    The kind comes from Pinocchio's joint type (the concrete class of ``jm.extract()``:
+    nq = nv = 1 for revolute and prismatic joints, nq = 2, nv = 1 for continuous ones).
+    """
+    joint_names: list[str] = []
+    kinds: list[str] = []
+    for jid in range(1, model.njoints):
+        jm = model.joints[jid]
+        jname = model.names[jid]
+        short = jm.shortname()  # for the messages only
+        if isinstance(jm.extract(), pin.JointModelMimic):
+            raise URDFError(f"joint {jname!r} is a mimic joint: outside the class", source)
+        if jm.nv != 1:
+            free = isinstance(jm.extract(), pin.JointModelFreeFlyer)
+            why = "a free-flying base" if free else f"{jm.nv} DOF"
+            raise URDFError(
+                f"joint {jname!r} ({short}) has {why}: outside the class, which needs "
+                "one-DOF revolute or prismatic joints actuated on their coordinate (A1)",
+                source,
+                joint=jname,
+            )
+        kind = _joint_kind(jm)
+        if kind is None:
+            raise URDFError(
+                f"joint {jname!r} ({short}) is neither revolute nor prismatic: outside the "
+                "class",
+                source,
+                joint=jname,
+            )
+        joint_names.append(jname)
+        kinds.append(kind)
+    if not joint_names:
+        raise URDFError("the robot has no movable joint", source)
+    return joint_names, kinds
+
+
+def _optional_text(name: str, value: Any) -> str | None:
+    if value is None or isinstance(value, str):
+        return value
+    raise ConfigurationError(
+        f"{name} must be a str or None, got {type(value).__name__} {value!r:.60}"
+    )
+
+
+def _texts(name: str, value: Any, paths: bool = False) -> tuple[str, ...]:
+    """A sequence of strings (or paths, with ``paths``) as a tuple of str."""
+    accepted = (str, os.PathLike) if paths else (str,)
+    what = "paths" if paths else "strings"
+    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+        raise ConfigurationError(
+            f"{name} must be a sequence of {what}, got {type(value).__name__} {value!r:.60}"
+        )
+    items = tuple(value)
+    for i, x in enumerate(items):
+        if not isinstance(x, accepted):
+            raise ConfigurationError(
+                f"{name}[{i}] must be one of the {what}, got {type(x).__name__} {x!r:.60}"
+            )
+    return tuple(str(x) for x in items)
+
+
 class Robot:
     """An underactuated robot in the coordinates of Romero et al. 2018.
 
@@ -140,7 +312,8 @@ class Robot:
     The object holds one ``pinocchio.Data`` that its methods reuse: it is not thread-safe.
 
     Attributes:
-        model: the ``pinocchio.Model`` (do not modify it).
+        model: the robot's own copy of the ``pinocchio.Model`` it was given (the caller's
+            model is never changed; do not modify this one).
         n: number of degrees of freedom.
         s: number of unactuated coordinates.
         m: number of actuated coordinates.
@@ -149,8 +322,9 @@ class Robot:
             (tree order).
         load_notes: what loading changed or reported (a default XML namespace removed, an
             undeclared ``world`` link added, Pinocchio's warnings...).
-        gravity: gravity vector [m/s^2] in the world frame.
-        springs: joint springs, name -> :class:`Spring`.
+        gravity: gravity vector [m/s^2] in the world frame (read-only).
+        springs: joint springs, name -> frozen :class:`Spring`, a read-only mapping fixed at
+            construction (``Robot.from_urdf(..., springs=...)`` builds one with others).
         name: robot name.
     """
 
@@ -168,26 +342,41 @@ class Robot:
         visual_model: pin.GeometryModel | None = None,
         load_notes: Sequence[str] = (),
     ) -> None:
+        if not isinstance(model, pin.Model):
+            raise ConfigurationError(
+                f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
+            )
+        if visual_model is not None and not isinstance(visual_model, pin.GeometryModel):
+            raise ConfigurationError(
+                "visual_model must be a pinocchio.GeometryModel or None, got "
+                f"{type(visual_model).__name__}"
+            )
+        # the robot owns its copy: setting gravity never changes the caller's model
+        model = pin.Model(model)
         self.model = model
-        self.name = name or model.name
-        self.source = source
-        self._urdf_xml = urdf_xml
-        self._package_dirs = tuple(str(p) for p in package_dirs)
+        self.name = _optional_text("name", name) or model.name
+        self.source = _optional_text("source", source)
+        self._urdf_xml = _optional_text("urdf_xml", urdf_xml)
+        self._package_dirs = _texts("package_dirs", package_dirs, paths=True)
         self._visual_model: pin.GeometryModel | None = visual_model
         #: What loading changed or reported (namespace removed, world link added,
         #: Pinocchio's messages...), in order.
-        self.load_notes: tuple[str, ...] = tuple(load_notes)
+        self.load_notes: tuple[str, ...] = _texts("load_notes", load_notes)
 
-        joint_names, kinds = self._movable_joints(model, source)
+        joint_names, kinds = _movable_joints(model, self.source)
         self.joint_names: tuple[str, ...] = tuple(joint_names)
         self._set_actuation(_check_actuated_names(actuated))
 
         # idx[i] = Pinocchio velocity index of our coordinate i.
-        jid_of = {model.names[j]: j for j in range(1, model.njoints)}
-        kind_of = dict(zip(self.joint_names, kinds, strict=False))
-        self._idx = np.array([model.joints[jid_of[c]].idx_v for c in self.coordinate_names])
+        self._joint_id = joint_ids(model)
+        kind_of = dict(zip(self.joint_names, kinds, strict=True))
+        self._idx = np.array(
+            [model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names]
+        )
+        self._idx.setflags(write=False)
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
         self._inv_idx = np.argsort(self._idx)
+        self._inv_idx.setflags(write=False)
         # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
         pa = self._idx[self.s :][:, None]
         pu = self._idx[: self.s][None, :]
@@ -195,6 +384,8 @@ class Robot:
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
         self._plain_config = model.nq == model.nv  # no continuous joint
         self._neutral = pin.neutral(model)
+        self._zero_force = np.zeros(self.n)
+        self._zero_force.setflags(write=False)
 
         if gravity is not None:
             model.gravity = pin.Motion(np.concatenate([_check_gravity(gravity), np.zeros(3)]))
@@ -207,44 +398,6 @@ class Robot:
         self._model0.gravity = pin.Motion.Zero()
         self._data0 = self._model0.createData()
         self._check_mass_matrix()
-
-    @staticmethod
-    def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], list[str]]:
-        """Names and kinds of the model's joints, each checked to be one-DOF (A1)."""
-        joint_names: list[str] = []
-        kinds: list[str] = []
-        for jid in range(1, model.njoints):
-            jm = model.joints[jid]
-            jname = model.names[jid]
-            short = jm.shortname()
-            if jm.nv != 1:
-                why = "a free-flying base" if "FreeFlyer" in short else f"{jm.nv} DOF"
-                raise URDFError(
-                    f"joint {jname!r} ({short}) has {why}: outside the class, which needs "
-                    "one-DOF revolute or prismatic joints actuated on their coordinate (A1)",
-                    source,
-                    joint=jname,
-                )
-            if "Mimic" in short:
-                raise URDFError(f"joint {jname!r} is a mimic joint: outside the class", source)
-            if "RUB" in short or "RevoluteUnbounded" in short:
-                kind = "continuous"
-            elif short.startswith("JointModelR"):
-                kind = "revolute"
-            elif short.startswith("JointModelP"):
-                kind = "prismatic"
-            else:
-                raise URDFError(
-                    f"joint {jname!r} ({short}) is neither revolute nor prismatic: outside the "
-                    "class",
-                    source,
-                    joint=jname,
-                )
-            joint_names.append(jname)
-            kinds.append(kind)
-        if not joint_names:
-            raise URDFError("the robot has no movable joint", source)
-        return joint_names, kinds
 
     def _set_actuation(self, actuated: list[str]) -> None:
         """q_u: the unactuated joints in tree order; q_a: the actuated ones in the order given."""
@@ -275,16 +428,22 @@ class Robot:
                 f"springs must be a mapping {{joint: k or (k, rest)}}, got "
                 f"{type(springs).__name__}: {springs!r:.80}"
             )
-        self.springs: dict[str, Spring] = {}
+        given: dict[str, Spring] = {}
         k = np.zeros(self.n)
         rest = np.zeros(self.n)
         for jname, spec in dict(springs or {}).items():
             if not isinstance(jname, str) or jname not in self.coordinate_names:
                 raise ActuationError(f"spring on unknown joint {jname!r}", self.joint_names)
             sp = _check_spring(jname, spec)
-            self.springs[jname] = sp
+            given[jname] = sp
             i = self.coordinate_names.index(jname)
             k[i], rest[i] = sp.stiffness, sp.rest
+        #: Joint springs, joint name -> frozen :class:`Spring`: a read-only mapping fixed at
+        #: construction (the dynamics use the stiffness and rest arrays built from it; build
+        #: another robot for other springs).
+        self.springs: Mapping[str, Spring] = types.MappingProxyType(given)
+        k.setflags(write=False)
+        rest.setflags(write=False)
         self._k, self._rest = k, rest
         self._has_springs = bool(np.any(k != 0.0))
 
@@ -354,7 +513,7 @@ class Robot:
                     raise ActuationError(f"joint {j!r} is fixed and cannot be actuated", movable)
         model, messages = _urdf.build_model(info.xml, source)
         if from_transmissions:
-            order = {model.names[j]: j for j in range(model.njoints)}
+            order = joint_ids(model)
             actuated = sorted(actuated, key=lambda j: order.get(j, len(order)))
         notes = list(info.notes) + [f"Pinocchio: {m}" for m in messages]
         if path is not None:
@@ -409,7 +568,7 @@ class Robot:
             )
         source = f"pinocchio.Model {model.name!r}"
         return cls(
-            pin.Model(model),
+            model,
             _check_actuated_names(actuated),
             gravity=gravity,
             springs=springs,
@@ -505,7 +664,17 @@ class Robot:
         return robot
 
     # ------------------------------------------------------------------ coordinates
-    def _check_vector(self, x: Any, what: str = "q", size: int | None = None) -> np.ndarray:
+    def check_vector(self, x: Any, name: str = "q", size: int | None = None) -> np.ndarray:
+        """``x`` as a finite float64 vector of ``size`` (default n) entries, or raise.
+
+        The library's one vector check (:func:`pidpbc_pin.validation.state_vector`), with a
+        fast path: a float64 array of the right shape and finite entries is returned as it
+        is (no copy), so hot loops pay a type test and a dot product.
+
+        Raises:
+            ConfigurationError: text, bools, ``None``, a wrong shape or non-finite entries,
+                naming ``name``, the value and the coordinates expected.
+        """
         size = self.n if size is None else size
         if (
             type(x) is np.ndarray
@@ -513,32 +682,59 @@ class Robot:
             and x.shape == (size,)
             and math.isfinite(x.dot(x))
         ):
-            # fast path for hot loops; an overflow of the dot product (|x| > 1e154) only
-            # sends x to the full check below
+            # an overflow of the dot product (|x| > 1e154) only sends x to the full check
             return x
-        arr = np.asarray(x, dtype=float)
-        if arr.ndim != 1 or arr.shape[0] != size:
-            names = self.coordinate_names if size == self.n else None
-            extra = f" (coordinates {names})" if names else ""
-            raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({size},){extra}")
-        if not np.all(np.isfinite(arr)):
-            bad = [int(i) for i in np.flatnonzero(~np.isfinite(arr))]
-            if size == self.n:
-                which = ", ".join(self.coordinate_names[i] for i in bad)
-            else:
-                which = ", ".join(map(str, bad))
-            raise ConfigurationError(f"{what} has non-finite entries (NaN or inf) at {which}")
-        return arr
+        return validation.state_vector(self, x, name, size)
 
-    def _to_tangent(self, x: np.ndarray) -> np.ndarray:
-        # out[idx] = x, as one gather with the inverse permutation (a hot path of simulate)
+    def to_tangent(self, x: np.ndarray) -> np.ndarray:
+        """A vector (n,) from the paper's order to Pinocchio's velocity order (no copy when
+        the orders agree; no checks: a hot path of the simulation)."""
         return x if self._identity_order else x[self._inv_idx]
 
-    def _from_tangent(self, x: np.ndarray) -> np.ndarray:
+    def from_tangent(self, x: np.ndarray) -> np.ndarray:
+        """A vector (n,) from Pinocchio's velocity order to the paper's order (no checks)."""
         return x if self._identity_order else x[self._idx]
 
-    def _perm_matrix(self, mat: np.ndarray) -> np.ndarray:
+    def permute_matrix(self, mat: np.ndarray) -> np.ndarray:
+        """A matrix (n, n) from Pinocchio's velocity order to the paper's, rows and columns."""
         return mat if self._identity_order else mat[np.ix_(self._idx, self._idx)]
+
+    @property
+    def velocity_index(self) -> np.ndarray:
+        """Pinocchio velocity index of each coordinate, (n,) read-only: entry i of q in the
+        paper's order is entry ``velocity_index[i]`` of Pinocchio's tangent vector."""
+        return self._idx
+
+    @property
+    def tangent_index(self) -> np.ndarray | None:
+        """The inverse permutation of :attr:`velocity_index` (``x[tangent_index]`` is x in
+        Pinocchio's order), or ``None`` when both orders are the same."""
+        return None if self._identity_order else self._inv_idx
+
+    @property
+    def has_continuous_joints(self) -> bool:
+        """True when some joint is continuous, so that Pinocchio's configuration (nq) is
+        not the coordinates (nv) and :meth:`configuration` calls ``pin.integrate``."""
+        return not self._plain_config
+
+    @property
+    def has_springs(self) -> bool:
+        """True when some joint spring has a nonzero stiffness."""
+        return self._has_springs
+
+    @property
+    def spring_stiffness(self) -> np.ndarray:
+        """Stiffness k of each coordinate's spring, (n,) read-only [N/m] or [N m/rad]."""
+        return self._k
+
+    @property
+    def spring_rest(self) -> np.ndarray:
+        """Rest position of each coordinate's spring, (n,) read-only [m] or [rad]."""
+        return self._rest
+
+    def spring_force(self, q: np.ndarray) -> np.ndarray:
+        """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
+        return self._k * (q - self._rest)
 
     def configuration(self, q: Any) -> np.ndarray:
         """Pinocchio configuration vector (size ``model.nq``) of minimal coordinates q.
@@ -546,11 +742,13 @@ class Robot:
         Implements :math:`q_{pin} = \\mathrm{integrate}(\\mathrm{neutral}, q)`, so a continuous
         joint's angle becomes ``(cos, sin)``.
         """
-        q = self._check_vector(q)
-        return self._configuration(q)
+        q = self.check_vector(q)
+        return self.configuration_unchecked(q)
 
-    def _configuration(self, q: np.ndarray) -> np.ndarray:
-        dq = self._to_tangent(q)
+    def configuration_unchecked(self, q: np.ndarray) -> np.ndarray:
+        """:meth:`configuration` of a finite float64 vector (n,) (not checked: the hot path
+        of the controller and the engine, after :meth:`check_vector`)."""
+        dq = self.to_tangent(q)
         if self._plain_config:
             # the gather of a permuted order is already a fresh array
             return dq if dq is not q else np.array(dq, dtype=float)
@@ -563,7 +761,7 @@ class Robot:
             raise ConfigurationError(
                 f"Pinocchio configuration has shape {q_pin.shape}; expected ({self.model.nq},)"
             )
-        return self._from_tangent(pin.difference(self.model, self._neutral, q_pin))
+        return self.from_tangent(pin.difference(self.model, self._neutral, q_pin))
 
     def split(self, x: Any) -> tuple[np.ndarray, np.ndarray]:
         """Split a vector of size n into its (unactuated, actuated) parts."""
@@ -572,8 +770,8 @@ class Robot:
 
     def join(self, x_u: Any, x_a: Any) -> np.ndarray:
         """Concatenate (x_u, x_a) into a vector of size n."""
-        x_u = self._check_vector(np.atleast_1d(x_u), "q_u", self.s)
-        x_a = self._check_vector(np.atleast_1d(x_a), "q_a", self.m)
+        x_u = self.check_vector(np.atleast_1d(x_u), "q_u", self.s)
+        x_a = self.check_vector(np.atleast_1d(x_a), "q_a", self.m)
         return np.concatenate([x_u, x_a])
 
     def default_domain(self) -> tuple[np.ndarray, np.ndarray]:
@@ -583,36 +781,58 @@ class Robot:
         get [-pi, pi]; prismatic joints without finite limits get
         +-:data:`DEFAULT_PRISMATIC_SPAN` [m].
         """
-        lo = np.empty(self.n)
-        hi = np.empty(self.n)
-        jid_of = {self.model.names[j]: j for j in range(1, self.model.njoints)}
-        for i, (c, kind) in enumerate(zip(self.coordinate_names, self.joint_kinds, strict=False)):
-            jm = self.model.joints[jid_of[c]]
-            if kind == "continuous":
-                lo[i], hi[i] = -np.pi, np.pi
+        lo, hi = self.position_limits()
+        limited = np.isfinite(lo)
+        for i, kind in enumerate(self.joint_kinds):
+            if limited[i]:
                 continue
-            low = float(self.model.lowerPositionLimit[jm.idx_q])
-            up = float(self.model.upperPositionLimit[jm.idx_q])
-            ok = math.isfinite(low) and math.isfinite(up) and abs(low) < _UNLIMITED
-            ok = ok and abs(up) < _UNLIMITED and up > low
-            if ok:
-                lo[i], hi[i] = low, up
-            elif kind == "revolute":
-                lo[i], hi[i] = -np.pi, np.pi
-            else:
-                lo[i], hi[i] = -DEFAULT_PRISMATIC_SPAN, DEFAULT_PRISMATIC_SPAN
+            span = DEFAULT_PRISMATIC_SPAN if kind == "prismatic" else np.pi
+            lo[i], hi[i] = -span, span
         return lo, hi
+
+    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """URDF position limits (lower, upper) per coordinate, (n,) each, [rad] or [m].
+
+        ``(-inf, inf)`` for a continuous joint and for a joint whose limits are not usable:
+        non-finite, larger than :data:`NO_LIMIT` in absolute value, or lower >= upper.
+        """
+        lo = np.full(self.n, -np.inf)
+        hi = np.full(self.n, np.inf)
+        model = self.model
+        for i, (c, kind) in enumerate(zip(self.coordinate_names, self.joint_kinds, strict=True)):
+            if kind == "continuous":
+                continue
+            iq = model.joints[self._joint_id[c]].idx_q
+            low = float(model.lowerPositionLimit[iq])
+            up = float(model.upperPositionLimit[iq])
+            if abs(low) < NO_LIMIT and abs(up) < NO_LIMIT and up > low:  # False for NaN
+                lo[i], hi[i] = low, up
+        return lo, hi
+
+    def gradient_scale(self) -> float:
+        """Largest |grad V(q)| over :data:`GRADIENT_SCALE_SAMPLES` seeded samples of the
+        default domain [N m or N] (at least :data:`SCALE_FLOOR`): the scale of the relative
+        equilibrium tolerance (eq. nabvu1). Computed once (gravity and springs are fixed).
+        """
+        scale = self.__dict__.get("_gradient_scale")
+        if scale is None:
+            lo, hi = self.default_domain()
+            rng = np.random.default_rng(0)
+            vals = [
+                np.linalg.norm(self.potential_gradient(rng.uniform(lo, hi)))
+                for _ in range(GRADIENT_SCALE_SAMPLES)
+            ]
+            scale = self.__dict__["_gradient_scale"] = max(max(vals), GRADIENT_SCALE_FLOOR)
+        return float(scale)
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: Any) -> np.ndarray:
         """Inertia matrix M(q), (n, n), from ``pin.crba`` (eq. lagr, Mblocks)."""
-        q = self._check_vector(q)
-        return self._mass_matrix(self._configuration(q))
+        q = self.check_vector(q)
+        return self._mass_matrix(self.configuration_unchecked(q))
 
     def _mass_matrix(self, qp: np.ndarray) -> np.ndarray:
-        M = pin.crba(self.model, self.data, qp)
-        M = np.triu(M) + np.triu(M, 1).T
-        return self._perm_matrix(M)
+        return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
 
     def mass_blocks(self, q: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Blocks (m_uu, m_au, m_aa) of M(q), eq. Mblocks: shapes (s,s), (m,s), (m,m)."""
@@ -622,17 +842,18 @@ class Robot:
 
     def coriolis_matrix(self, q: Any, v: Any) -> np.ndarray:
         """Coriolis matrix C(q, v) from Christoffel symbols (``pin.computeCoriolisMatrix``)."""
-        q = self._check_vector(q)
-        v = self._check_vector(v, "v")
+        q = self.check_vector(q)
+        v = self.check_vector(v, "v")
         C = pin.computeCoriolisMatrix(
-            self.model, self.data, self._configuration(q), self._to_tangent(v)
+            self.model, self.data, self.configuration_unchecked(q), self.to_tangent(v)
         )
-        return self._perm_matrix(np.array(C))
+        return self.permute_matrix(np.array(C))
 
     def potential_energy(self, q: Any) -> float:
         """V(q) [J]: gravity (``pin.computePotentialEnergy``) plus joint springs."""
-        q = self._check_vector(q)
-        V = float(pin.computePotentialEnergy(self.model, self.data, self._configuration(q)))
+        q = self.check_vector(q)
+        qp = self.configuration_unchecked(q)
+        V = float(pin.computePotentialEnergy(self.model, self.data, qp))
         if self._has_springs:
             d = q - self._rest
             V += 0.5 * float(np.dot(self._k * d, d))
@@ -640,21 +861,59 @@ class Robot:
 
     def potential_gradient(self, q: Any) -> np.ndarray:
         """grad V(q), (n,) [N] or [N m]: ``pin.computeGeneralizedGravity`` plus springs."""
-        q = self._check_vector(q)
-        return self._potential_gradient(q, self._configuration(q))
+        q = self.check_vector(q)
+        return self._potential_gradient(q, self.configuration_unchecked(q))
 
     def _potential_gradient(self, q: np.ndarray, qp: np.ndarray) -> np.ndarray:
-        g = self._from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp))
+        g = self.from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp))
         g = np.array(g, dtype=float)
         if self._has_springs:
             g += self._k * (q - self._rest)
         return g
 
+    def terms(self, q: Any, v: Any) -> DynamicTerms:
+        """M(q), C(q, v) and grad V(q) at one state, paper order (:class:`DynamicTerms`).
+
+        One call each of ``pin.crba`` (its upper triangle mirrored by
+        :func:`symmetrize_upper`), ``pin.computeCoriolisMatrix`` and
+        ``pin.computeGeneralizedGravity``, plus the springs' :math:`k (q - q_0)`: the
+        quantities of eq. lagr that the controller's law is built from.
+        """
+        q = self.check_vector(q)
+        v = self.check_vector(v, "v")
+        model, data = self.model, self.data
+        qp = self.configuration_unchecked(q)
+        M = symmetrize_upper(pin.crba(model, data, qp))
+        C = np.array(pin.computeCoriolisMatrix(model, data, qp, self.to_tangent(v)))
+        grad_V = self._potential_gradient(q, qp)
+        return DynamicTerms(self.permute_matrix(M), self.permute_matrix(C), grad_V, self.s)
+
+    def pinocchio_terms(
+        self, q: np.ndarray, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(M upper, C, g, spring force) as compiled kernels take them (no checks).
+
+        ``pin.crba``'s upper triangle, ``pin.computeCoriolisMatrix`` and
+        ``pin.computeGeneralizedGravity`` in **Pinocchio's velocity order** (the kernel
+        symmetrises and permutes with :attr:`velocity_index`), and the springs'
+        :math:`k (q - q_0)` (n,) in the paper's order (zeros without springs). q and v
+        are finite float64 vectors (n,) in the paper's order (see :meth:`check_vector`).
+        The arrays are Pinocchio's work buffers: read them before the next call.
+        """
+        model, data = self.model, self.data
+        qp = self.configuration_unchecked(q)
+        Mu = pin.crba(model, data, qp)
+        C = pin.computeCoriolisMatrix(model, data, qp, self.to_tangent(v))
+        gp = pin.computeGeneralizedGravity(model, data, qp)
+        spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
+        return Mu, C, gp, spring
+
     def potential_hessian(self, q: Any) -> np.ndarray:
         """Hessian of V(q), (n, n), from ``pin.computeGeneralizedGravityDerivatives``."""
-        q = self._check_vector(q)
-        H = pin.computeGeneralizedGravityDerivatives(self.model, self.data, self._configuration(q))
-        H = self._perm_matrix(np.array(H))
+        q = self.check_vector(q)
+        qp = self.configuration_unchecked(q)
+        H = pin.computeGeneralizedGravityDerivatives(self.model, self.data, qp)
+        H = self.permute_matrix(np.array(H))
         if self._has_springs:
             H = H + np.diag(self._k)
         return H
@@ -665,8 +924,8 @@ class Robot:
         Analytical: column j of M is the RNEA torque at zero velocity and gravity with
         acceleration e_j, so ``pin.computeRNEADerivatives(q, 0, e_j)`` gives d(M e_j)/dq.
         """
-        q = self._check_vector(q)
-        qp = self._configuration(q)
+        q = self.check_vector(q)
+        qp = self.configuration_unchecked(q)
         n = self.n
         D = np.empty((n, n, n))  # Pinocchio's order first, reordered once at the end
         zero = np.zeros(n)
@@ -683,25 +942,29 @@ class Robot:
 
     def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
         """Accelerations qdd (n,) for actuated forces tau (m,), by ``pin.aba`` (eq. lagr)."""
-        q = self._check_vector(q)
-        v = self._check_vector(v, "v")
-        tau = self._check_vector(np.atleast_1d(tau), "tau", self.m)
+        q = self.check_vector(q)
+        v = self.check_vector(v, "v")
+        tau = self.check_vector(np.atleast_1d(tau), "tau", self.m)
         full = np.zeros(self.n)
         full[self.s :] = tau
-        return self._forward_dynamics(q, v, full)
+        return self.generalized_forward_dynamics(q, v, full)
 
-    def _forward_dynamics(self, q: np.ndarray, v: np.ndarray, gen_force: np.ndarray) -> np.ndarray:
-        """qdd for a generalised force (n,) in our order (springs subtracted here)."""
+    def generalized_forward_dynamics(
+        self, q: np.ndarray, v: np.ndarray, gen_force: np.ndarray
+    ) -> np.ndarray:
+        """qdd (n,) under a generalised force (n,) on every coordinate, paper order, by
+        ``pin.aba`` (the springs' force is subtracted here). No checks: the plant's hot
+        path; q, v, gen_force are finite float64 vectors (n,) (see :meth:`check_vector`)."""
         if self._has_springs:
             gen_force = gen_force - self._k * (q - self._rest)
         qdd = pin.aba(
             self.model,
             self.data,
-            self._configuration(q),
-            self._to_tangent(v),
-            self._to_tangent(gen_force),
+            self.configuration_unchecked(q),
+            self.to_tangent(v),
+            self.to_tangent(gen_force),
         )
-        return np.array(self._from_tangent(qdd))
+        return np.array(self.from_tangent(qdd))
 
     # ------------------------------------------------------------------ paper quantities
     def coupling_matrix(self, q: Any) -> np.ndarray:
@@ -717,7 +980,7 @@ class Robot:
             y_u = -m_{aa}^{-1} m_{au}(q_u) \\dot q_u, \\qquad
             y_a = m_{aa}^{-1} m_{au}(q_u) \\dot q_u + \\dot q_a.
         """
-        v = self._check_vector(v, "v")
+        v = self.check_vector(v, "v")
         Gam = self.coupling_matrix(q)
         w = Gam @ v[: self.s]
         return -w, w + v[self.s :]
@@ -728,7 +991,7 @@ class Robot:
         Under A4, :math:`V(q) = V(0, 0) + V_a(q_a) + V_u(q_u)`; the constant V(0, 0) (where
         the URDF's origins put the bodies) plays no role in the dynamics or the controller.
         """
-        q_u = self._check_vector(np.atleast_1d(q_u), "q_u", self.s)
+        q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
         zero = np.zeros(self.n)
         return self.potential_energy(
             np.concatenate([q_u, np.zeros(self.m)])
@@ -737,7 +1000,7 @@ class Robot:
     def actuated_potential(self, q_a: Any) -> float:
         """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J], so that V_a(0) = 0 (see
         :meth:`unactuated_potential`)."""
-        q_a = self._check_vector(np.atleast_1d(q_a), "q_a", self.m)
+        q_a = self.check_vector(np.atleast_1d(q_a), "q_a", self.m)
         zero = np.zeros(self.n)
         return self.potential_energy(
             np.concatenate([np.zeros(self.s), q_a])
@@ -756,8 +1019,8 @@ class Robot:
         :math:`M_a` of eq. ma. Under A1-A4, :math:`\\dot H_u = u^\\top y_u` and
         :math:`\\dot H_a = u^\\top y_a` with :math:`u = \\tau - \\nabla V_a`.
         """
-        q = self._check_vector(q)
-        v = self._check_vector(v, "v")
+        q = self.check_vector(q)
+        v = self.check_vector(v, "v")
         s = self.s
         m_uu, m_au, m_aa = self.mass_blocks(q)
         X = np.linalg.solve(m_aa, m_au)
@@ -769,7 +1032,7 @@ class Robot:
         return H_u, H_a
 
     def coupling_potential(
-        self, q_u: Any, *, epsabs: float = 1e-13, epsrel: float = 1e-12
+        self, q_u: Any, *, epsabs: float = COUPLING_EPSABS, epsrel: float = COUPLING_EPSREL
     ) -> np.ndarray:
         """V_N(q_u) in R^m with grad V_N = (m_aa^-1 m_au)^T and V_N(0) = 0 (eq. dotvn).
 
@@ -779,13 +1042,14 @@ class Robot:
 
             V_N(q_u) = \\int_0^1 m_{aa}^{-1} m_{au}(t\\, q_u)\\, q_u \\, dt,
 
-        by Gauss-Legendre quadrature with 12 and 24 nodes; when the two differ by more than
+        by Gauss-Legendre quadrature with 12 and 24 nodes (:data:`COUPLING_NODES`); when
+        the two differ by more than
         ``epsabs + epsrel |V_N|``, by adaptive Gauss-Kronrod quadrature
         (``scipy.integrate.quad_vec``) to the same tolerance. It is a potential (path
         independent) only when A6 holds; the actuated coordinates are set to 0 (A2 makes M
         independent of them).
         """
-        q_u = self._check_vector(np.atleast_1d(q_u), "q_u", self.s)
+        q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
         if not np.any(q_u):
             return np.zeros(self.m)
         s = self.s
@@ -796,18 +1060,19 @@ class Robot:
         def m_au_qu(t: float) -> np.ndarray:
             # m_au(t q_u) q_u, read from the upper triangle crba fills (no symmetrisation)
             q[:s] = t * q_u
-            Mu = pin.crba(model, data, self._configuration(q))
+            Mu = pin.crba(model, data, self.configuration_unchecked(q))
             return Mu[rows, cols] @ q_u
 
-        m_aa = self._mass_matrix(self._configuration(q))[s:, s:]
-        coarse = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(12)))
-        fine = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(24)))
+        m_aa = self._mass_matrix(self.configuration_unchecked(q))[s:, s:]
+        k1, k2 = COUPLING_NODES
+        coarse = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k1)))
+        fine = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k2)))
         if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
             return np.asarray(fine, dtype=float)
 
         def integrand(t: float) -> np.ndarray:
             q[:s] = t * q_u
-            M = self._mass_matrix(self._configuration(q))
+            M = self._mass_matrix(self.configuration_unchecked(q))
             return np.linalg.solve(M[s:, s:], M[s:, :s] @ q_u)
 
         from scipy.integrate import quad_vec
@@ -871,16 +1136,15 @@ class Robot:
         rng = np.random.default_rng(12345)
         lo, hi = self.default_domain()
         qs = [np.zeros(self.n)] + [rng.uniform(lo, hi) for _ in range(4)]
-        jid_of = {self.model.names[j]: j for j in range(1, self.model.njoints)}
         for q in qs:
-            M = self._mass_matrix(self._configuration(q))
-            scale = max(float(np.max(np.abs(np.diag(M)))), 1e-300)
+            M = self._mass_matrix(self.configuration_unchecked(q))
+            scale = max(float(np.max(np.abs(np.diag(M)))), SCALE_FLOOR)
             w, V = np.linalg.eigh(M)
-            if w[0] > 1e-10 * scale:
+            if w[0] > MASS_MATRIX_RTOL * scale:
                 continue
             i = int(np.argmax(np.abs(V[:, 0])))
             jname = self.coordinate_names[i]
-            jid = jid_of[jname]
+            jid = self._joint_id[jname]
             child_frames = [
                 f.name
                 for f in self.model.frames
@@ -918,8 +1182,9 @@ class Robot:
                 if c in given and math.isfinite(given[c]):
                     out[i] = abs(given[c])
             return out
-        vals = self._from_tangent(np.asarray(from_model, dtype=float))
-        return np.where(np.isfinite(vals) & (np.abs(vals) < 1e300), np.abs(vals), np.inf)
+        vals = self.from_tangent(np.asarray(from_model, dtype=float))
+        usable = np.isfinite(vals) & (np.abs(vals) < PINOCCHIO_NO_LIMIT)
+        return np.where(usable, np.abs(vals), np.inf)
 
     @property
     def effort_limits(self) -> np.ndarray:
@@ -939,7 +1204,7 @@ class Robot:
     def damping_coefficients(self) -> np.ndarray:
         """Viscous damping of URDF ``<dynamics damping>`` per coordinate, (n,) in paper order
         [N s/m] or [N m s/rad] (Pinocchio's ``model.damping``, which ``pin.aba`` ignores)."""
-        return np.array(self._from_tangent(np.asarray(self.model.damping, dtype=float)))
+        return np.array(self.from_tangent(np.asarray(self.model.damping, dtype=float)))
 
     def __repr__(self) -> str:
         return (

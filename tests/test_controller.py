@@ -235,7 +235,7 @@ def test_paper_sec62_VN_and_kappa(incline):
     kappa = -g.ka * qa_star + (g.ka - g.ku) * m_p * ell * np.sin(psi) / (M_c + m_p)
     for q in ([0.3, -0.6], [-0.2, 0.4]):
         z_paper = g.ka * q[1] + (g.ka - g.ku) * m_p * ell / (M_c + m_p) * np.sin(q[0] - psi) + kappa
-        assert c2.integrator_from_q(q)[0] == pytest.approx(z_paper, rel=1e-10, abs=1e-10)
+        assert c2.initial_integrator(q)[0] == pytest.approx(z_paper, rel=1e-10, abs=1e-10)
 
 
 # ---------------------------------------------------------------------------- equilibrium
@@ -288,7 +288,7 @@ def test_set_point_jump_matches_static_form(incline):
     jump = ctrl.integrator_jump(new)
     q = np.array([0.1, -0.2])
     assert np.allclose(
-        ctrl.integrator_from_q(q) + jump, ctrl.with_setpoint(new).integrator_from_q(q)
+        ctrl.initial_integrator(q) + jump, ctrl.with_setpoint(new).initial_integrator(q)
     )
     assert jump[0] == pytest.approx(-PAPER_GAINS.ka * (-0.3))
 
@@ -325,7 +325,7 @@ def test_U_equals_H_d_up_to_a_constant(incline, cancel):
     rng = np.random.default_rng(5)
     diffs = []
     for q, v in _states(incline, rng):
-        z1 = ctrl.integrator_from_q(q)
+        z1 = ctrl.initial_integrator(q)
         diffs.append(ctrl.storage(q, v, z1) - ctrl.lyapunov(q, v))
     if cancel:
         assert np.abs(diffs).max() < 1e-9

@@ -436,7 +436,7 @@ def test_recorded_diagnostics_match_the_per_sample_methods(robot, name):
         np.testing.assert_allclose(tr.y_d[k], ck.y_d(qk, vk), rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(tr.u[k], ck.input_u(qk, tr.tau[k]), rtol=1e-12, atol=1e-13)
         if kw.get("form") == "static":
-            np.testing.assert_allclose(z1, ck.integrator_from_q(qk), rtol=0,
+            np.testing.assert_allclose(z1, ck.initial_integrator(qk), rtol=0,
                                        atol=TOL_DIAG_HU * np.abs(tr.z1).max())
 
 

@@ -81,7 +81,7 @@ def _closed_loop_field(ctrl):
 
 
 def _static_field(ctrl):
-    """The static form (z1 = integrator_from_q(q), eq. z11), state (q, qdot[, z2])."""
+    """The static form (z1 = initial_integrator(q), eq. z11), state (q, qdot[, z2])."""
     robot = ctrl.robot
     n = robot.n
 

@@ -21,7 +21,8 @@ import pytest
 
 import pidpbc_pin as pp
 from pidpbc_pin import cli
-from pidpbc_pin.assumptions import MAX_SAMPLES, TOL_EXACT
+from pidpbc_pin.assumptions import TOL_EXACT
+from pidpbc_pin.validation import MAX_SAMPLES
 from pidpbc_pin.errors import (
     ActuationError,
     ConfigurationError,
@@ -350,8 +351,8 @@ def test_spring_forms_accepted(plain):
 
 
 def test_samples_are_capped_before_allocating(plain):
-    with pytest.raises(ConfigurationError, match=rf"samples = {10**9} exceeds the limit of "
-                       rf"{MAX_SAMPLES}"):
+    with pytest.raises(ConfigurationError, match=rf"samples = {10**9} exceeds the limit "
+                       rf"MAX_SAMPLES = {MAX_SAMPLES}"):
         pp.check_assumptions(plain, samples=10**9)
 
 
@@ -492,7 +493,8 @@ def test_q_star_nearest_is_found_stored_and_reported(cad):
     moved = pp.PIDPBC(cad, GAINS, "nearest", q_star_guess=[0.1, 1.5], assumption_tol=CAD_TOL)
     assert moved.q_star[1] == 1.5
     assert np.linalg.norm(cad.potential_gradient(moved.q_star)[:1]) < 1e-12
-    with pytest.raises(ConfigurationError, match="q_star must be 2 numbers .* or 'nearest'"):
+    with pytest.raises(ConfigurationError, match="q_star must be 2 finite numbers .* got str 'closest'; "
+                       "the only string accepted is 'nearest'"):
         pp.PIDPBC(cad, GAINS, "closest", assumption_tol=CAD_TOL)
     with pytest.raises(ConfigurationError, match="q_star_guess is only used"):
         pp.PIDPBC(cad, GAINS, [0.0, 0.0], q_star_guess=[0, 0], assumption_tol=CAD_TOL)

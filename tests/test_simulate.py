@@ -85,7 +85,7 @@ def test_setpoint_change_applies_the_jump_in_the_run(ctrl, run_change):
     c2 = ctrl.with_setpoint(np.array([0.0, -0.3]))
     for i in range(len(tr)):
         c = ctrl if i <= k else c2
-        drift = abs(tr.z1[i, 0] - c.integrator_from_q(tr.q[i])[0])
+        drift = abs(tr.z1[i, 0] - c.initial_integrator(tr.q[i])[0])
         assert drift <= TOL_Z1_DRIFT, (tr.t[i], drift)
 
 
@@ -474,7 +474,7 @@ def test_recorded_signals_are_consistent(ctrl, run_change):
     np.testing.assert_allclose(
         tr.qdd[i], c.robot.forward_dynamics(tr.q[i], tr.v[i], tr.tau[i]), rtol=1e-12
     )
-    assert tr.qdot is tr.v
+    assert not hasattr(tr, "qdot")  # one name for the velocities: traj.v
     assert tr.controller is ctrl and tr.robot_name == "cart_pendulum_incline"
     assert tr.real_time_factor > 0
     assert "cart_pendulum_incline" in repr(tr)

@@ -300,10 +300,10 @@ def find_actuations(
             count and how to narrow it), a bad ``max_actuated``, ``candidates`` or
             ``domain``, fewer than two movable joints.
     """
-    from ..assumptions import _check_samples, _check_seed
+    from .. import validation
 
-    samples = _check_samples(samples)
-    seed = _check_seed(seed)
+    samples = validation.samples(samples)
+    seed = validation.seed(seed)
     base = _base_robot(urdf_or_robot)
     joints = tuple(base.joint_names)
     n = len(joints)

@@ -33,7 +33,7 @@ import pinocchio as pin
 
 from ..controller import EQUILIBRIUM_TOLERANCE
 from ..errors import ConfigurationError, EquilibriumError, PidPbcError
-from ..robot import Robot
+from ..robot import Robot, symmetrize_upper
 
 __all__ = [
     "ControlUnavailable",
@@ -120,7 +120,7 @@ class Linearization:
         :math:`L\\,\\delta x = 0` is parametrised by the other states r as
         :math:`\\delta z_1 = -L_r\\,\\delta r`; since :math:`LA = 0` it is invariant and
         :math:`\\dot r = (A_{rr} - A_{rz} L_r) r`. For the PID-PBC this is the static form of
-        the controller (z1 = ``ctrl.integrator_from_q(q)``, eq. z11), state (q, qdot[, z2]).
+        the controller (z1 = ``ctrl.initial_integrator(q)``, eq. z11), state (q, qdot[, z2]).
         The full A has the eigenvalues of the reduced one plus m at 0.
         """
         if self.invariant is None:
@@ -187,31 +187,21 @@ def plant_derivatives(
     """
     force = np.zeros(robot.n)
     force[robot.s :] = tau
-    if robot._has_springs:
-        force = force - robot._k * (q - robot._rest)
+    if robot.has_springs:
+        force = force - robot.spring_force(q)
     ddq_dq, ddq_dv, Minv = pin.computeABADerivatives(
         robot.model,
         robot.data,
-        robot._configuration(q),
-        robot._to_tangent(v),
-        robot._to_tangent(force),
+        robot.configuration_unchecked(q),
+        robot.to_tangent(v),
+        robot.to_tangent(force),
     )
-    Minv = np.triu(Minv) + np.triu(Minv, 1).T
-    dq = robot._perm_matrix(np.array(ddq_dq))
-    dv = robot._perm_matrix(np.array(ddq_dv))
-    Minv = robot._perm_matrix(Minv)
-    if robot._has_springs:
-        dq = dq - Minv * robot._k[None, :]
+    Minv = robot.permute_matrix(symmetrize_upper(Minv))
+    dq = robot.permute_matrix(np.array(ddq_dq))
+    dv = robot.permute_matrix(np.array(ddq_dv))
+    if robot.has_springs:
+        dq = dq - Minv * robot.spring_stiffness[None, :]
     return dq, dv, Minv
-
-
-def gradient_scale(robot: Robot) -> float:
-    """Largest |grad V| over 16 seeded samples of the default domain: the scale of the
-    relative equilibrium tolerance (the same as the controller's)."""
-    lo, hi = robot.default_domain()
-    rng = np.random.default_rng(0)
-    vals = [np.linalg.norm(robot.potential_gradient(rng.uniform(lo, hi))) for _ in range(16)]
-    return max(max(vals), 1e-12)
 
 
 def state_names(robot: Robot, controller_states: Sequence[str] = ()) -> tuple[str, ...]:
@@ -258,9 +248,9 @@ def linearize(robot: Robot, q_star: Any, tau_star: Any = None) -> Linearization:
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     s, m = robot.s, robot.m
-    q = robot._check_vector(q_star, "q_star").copy()
+    q = robot.check_vector(q_star, "q_star").copy()
     grad = robot.potential_gradient(q)
-    tol = EQUILIBRIUM_TOLERANCE * gradient_scale(robot)
+    tol = EQUILIBRIUM_TOLERANCE * robot.gradient_scale()
     res_u = float(np.linalg.norm(grad[:s]))
     if res_u > tol:
         raise EquilibriumError(
@@ -273,7 +263,7 @@ def linearize(robot: Robot, q_star: Any, tau_star: Any = None) -> Linearization:
         )
     tau_eq = grad[s:].copy()
     if tau_star is not None:
-        given = robot._check_vector(np.atleast_1d(tau_star), "tau_star", m)
+        given = robot.check_vector(np.atleast_1d(tau_star), "tau_star", m)
         if np.linalg.norm(given - tau_eq) > tol:
             raise EquilibriumError(
                 f"tau_star = {np.array2string(given, precision=6)} does not hold q* at rest: "
@@ -406,7 +396,7 @@ def closed_loop_linearization(ctrl: Any) -> Linearization:
     Ba = plant.B[n:]
     g = ctrl.gains
     X = robot.coupling_matrix(ctrl.q_star)
-    Gam = np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(m)])
+    Gam = g.output_matrix(X)
     Ha = robot.potential_hessian(ctrl.q_star)[s:, :]
     dtau = _torque_jacobian(ctrl, Aqq, Aqv, Ba, Gam, Ha)
     extra = ("z1",) if ctrl.derivative == "exact" else ("z1", "z2")

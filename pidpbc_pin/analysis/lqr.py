@@ -263,8 +263,8 @@ class LQR:
     # ------------------------------------------------------------------ the law
     def error(self, q: Any, v: Any) -> np.ndarray:
         """x - x* = (q - q*, qdot), (2n,)."""
-        q = self.robot._check_vector(q)
-        v = self.robot._check_vector(v, "v")
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
         return np.concatenate([q - self.q_star, v])
 
     def torque(self, q: Any, v: Any) -> np.ndarray:

@@ -46,8 +46,9 @@ from typing import Any
 
 import numpy as np
 
-from ..assumptions import _check_samples, _check_seed, _resolve_domain, domain_text
+from .. import validation
 from ..errors import ConfigurationError, PidPbcError
+from ..reports import domain_text
 
 __all__ = ["MD_TOLERANCE", "RegionEstimate", "region_of_attraction"]
 
@@ -211,8 +212,8 @@ class RegionEstimate:
         the ray leaves the region, and a velocity inside the kinetic-energy ellipsoid left
         there (the LQR: uniform in the ellipsoid); every one passes :meth:`contains`. Not
         uniform in the region: meant for tests and demonstrations."""
-        count = _check_samples(count)
-        rng = np.random.default_rng(_check_seed(seed))
+        count = validation.samples(count)
+        rng = np.random.default_rng(validation.seed(seed))
         if self.empty:
             raise ConfigurationError("the certified region is empty: nothing to sample")
         qs, vs = [], []
@@ -432,8 +433,8 @@ def _pidpbc_candidates(
     inner, outer = _Bank(robot, qs), _Bank(robot, qb)
     det_r = inner.gain_det(ke, ka, ku, KD) / lev.det_star
     md_r = inner.inertia_ratio(ke, ka, ku, KD)
-    Vd = inner.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl._VN_star)
-    Vb = outer.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl._VN_star)
+    Vd = inner.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl.coupling_potential_star)
+    Vb = outer.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl.coupling_potential_star)
     lev.samples_ok = (det_r > lev.det_margin) & (md_r > MD_TOLERANCE)
     lev.samples_Vd = Vd
     out: list[tuple[float, str, np.ndarray, str]] = []
@@ -510,7 +511,7 @@ def _segment_potential(ctrl: Any, q: np.ndarray, k: int) -> tuple[np.ndarray, np
     g = ctrl.gains
     dq = q - ctrl.q_star
     nodes, weights = np.polynomial.legendre.leggauss(4)
-    VN = np.array(ctrl._VN_star, dtype=float)
+    VN = np.array(ctrl.coupling_potential_star, dtype=float)
     points, values = [], []
     for j in range(1, k):
         a, b = (j - 1) / k, j / k
@@ -518,7 +519,7 @@ def _segment_potential(ctrl: Any, q: np.ndarray, k: int) -> tuple[np.ndarray, np
             t = a + (b - a) * (x + 1.0) / 2.0
             VN = VN + (b - a) / 2.0 * w * (robot.coupling_matrix(ctrl.q_star + t * dq) @ dq[:s])
         p = ctrl.q_star + (j / k) * dq
-        wv = g.ka * (p[s:] - ctrl.q_star[s:]) + (g.ka - g.ku) * (VN - ctrl._VN_star)
+        wv = g.ka * (p[s:] - ctrl.q_star[s:]) + (g.ka - g.ku) * (VN - ctrl.coupling_potential_star)
         points.append(p)
         values.append(g.ke * g.ku * robot.unactuated_potential(p[:s]) + 0.5 * wv @ ctrl.KI @ wv)
     return np.array(points), np.array(values)
@@ -683,8 +684,8 @@ def region_of_attraction(
             filter adds a state), a controller without a Lyapunov function, q* outside the
             domain, bad ``samples``, ``seed`` or ``det_margin``.
     """
-    samples = _check_samples(samples)
-    seed = _check_seed(seed)
+    samples = validation.samples(samples)
+    seed = validation.seed(seed)
     if not (isinstance(det_margin, (int, float)) and 0.0 < float(det_margin) < 1.0):
         raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
     from ..controller import PIDPBC
@@ -695,7 +696,7 @@ def region_of_attraction(
             f"region_of_attraction needs a pidpbc_pin controller (PIDPBC or LQR), got "
             f"{type(ctrl).__name__}"
         )
-    box = _resolve_domain(robot, domain)
+    box = validation.domain(robot, domain)
     q_star = np.asarray(ctrl.q_star, dtype=float)
     if np.any(q_star < box[0]) or np.any(q_star > box[1]):
         raise ConfigurationError(

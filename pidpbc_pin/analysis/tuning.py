@@ -32,8 +32,9 @@ from typing import Any
 
 import numpy as np
 
-from ..assumptions import _check_samples, _check_seed, _resolve_domain, domain_text
+from .. import validation
 from ..errors import ConfigurationError, GainError, PidPbcError
+from ..reports import domain_text
 from .region import DET_MARGIN, _Bank, _boundary_samples
 
 __all__ = ["NominalRun", "TuningResult", "nominal_run", "tune_gains"]
@@ -91,10 +92,10 @@ def nominal_run(
     from ..simulation import simulate
 
     robot = ctrl.robot
-    lo, hi = _resolve_domain(robot, domain)
+    lo, hi = validation.domain(robot, domain)
     if q0 is None:
         q0 = np.clip(ctrl.q_star + step * (hi - lo) / 2.0, lo, hi)
-    q0 = robot._check_vector(q0, "q0")
+    q0 = robot.check_vector(q0, "q0")
     traj = simulate(ctrl, q0, t_final=t_final, n_out=401, rtol=1e-8, atol=1e-10)
     peak = np.abs(traj.tau).max(axis=0) if len(traj) else np.full(robot.m, np.nan)
     err = float(np.abs(traj.q[-1] - ctrl.q_star).max()) if len(traj) else float("nan")
@@ -653,7 +654,7 @@ def tune_gains(
     t0 = time.perf_counter()
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
-    samples, seed = _check_samples(samples), _check_seed(seed)
+    samples, seed = validation.samples(samples), validation.seed(seed)
     _check_options(objective, lemma1, det_margin, maxiter, popsize)
     if isinstance(mix_evaluations, bool) or not isinstance(mix_evaluations, (int, np.integer)) \
             or mix_evaluations < 1:
@@ -665,7 +666,7 @@ def tune_gains(
     probe = PIDPBC(robot, Gains(ke=1.0, ka=1.0, ku=2.0), q_star, cancel_potential,
                    _report=report)
     q_star = probe.q_star
-    box = _resolve_domain(robot, domain)
+    box = validation.domain(robot, domain)
     if np.any(q_star < box[0]) or np.any(q_star > box[1]):
         raise ConfigurationError(
             "the domain must contain q* = " + np.array2string(q_star, precision=4, separator=", ")

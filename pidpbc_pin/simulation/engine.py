@@ -232,7 +232,7 @@ def simulate(
         z2_0: filter initial condition (m,) for ``derivative="filtered"``; default
             ``ctrl.initial_filter_state(q0, v0)``.
         form: ``"integrator"`` (z1 integrated, the dynamic PID of eq. pidcon1) or
-            ``"static"`` (z1 replaced by eq. z11, ``ctrl.integrator_from_q``); ``None``: the
+            ``"static"`` (z1 replaced by eq. z11, ``ctrl.initial_integrator``); ``None``: the
             controller's own (``ctrl.with_form``).
         control_period: sampling period T [s] of a sampled-data controller, or ``None``
             for the continuous controller.

@@ -177,10 +177,11 @@ class Plant:
         self._d_fun: Callable[[float], Any] | None = disturbance if callable(disturbance) else None
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
-        self._fd = robot._forward_dynamics
+        self._fd = robot.generalized_forward_dynamics
         # direct pin.aba on the permuted vectors when the configuration is the coordinates
-        self._direct = bool(getattr(robot, "_plain_config", False)) and not robot._has_springs
-        self._perm = None if robot._identity_order else (robot._inv_idx, robot._idx)
+        self._direct = not robot.has_continuous_joints and not robot.has_springs
+        inv = robot.tangent_index
+        self._perm = None if inv is None else (inv, robot.velocity_index)
 
     @property
     def has_disturbance(self) -> bool:

@@ -229,11 +229,6 @@ class Trajectory:
         return self.status == "success"
 
     @property
-    def qdot(self) -> np.ndarray:
-        """Alias of :attr:`v`, :math:`\\dot q` (N, n)."""
-        return self.v
-
-    @property
     def t_end(self) -> float:
         """Last sample time [s]: ``t_final`` on success, the stop time otherwise."""
         return float(self.t[-1])

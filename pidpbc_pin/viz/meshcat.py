@@ -316,7 +316,7 @@ class CameraView:
     fov_deg: float | None = None
 
     def __post_init__(self) -> None:
-        from .._checks import number, vector
+        from ..validation import number, vector
 
         target = tuple(float(x) for x in vector("camera target", self.target, 3))
         position = tuple(float(x) for x in vector("camera position", self.position, 3))
@@ -469,8 +469,8 @@ def fit_camera(
     Returns:
         The :class:`CameraView`.
     """
-    from .._checks import number, vector
     from ..robot import Robot
+    from ..validation import number, vector
 
     if not isinstance(robot, Robot):
         raise ConfigurationError(

@@ -636,7 +636,7 @@ def plot_lyapunov(
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
     """
-    from .._checks import number
+    from ..validation import number
 
     rtol = number("rtol", rtol, low=0.0)
     atol = number("atol", atol, low=0.0)

@@ -82,11 +82,12 @@ API_CASES = [
      "ConfigurationError", r"check_class must be True or False, got str 'yes'"),
     ("pidpbc_equilibrium_tol_text", "controller",
      "pp.PIDPBC(robot, gains, [0.0, 0.0], equilibrium_tol='tight')",
-     "ConfigurationError", r"equilibrium_tol must be a positive real number, got str 'tight'"),
+     "ConfigurationError", r"equilibrium_tol must be a relative tolerance, a number in \(0, 1\) "
+     r"such as 1e-3, got str 'tight'"),
     ("check_gains_samples_text", "controller", "ctrl.check_gains(samples='many')",
      "ConfigurationError", r"samples must be a positive integer, got 'many'"),
     ("check_gains_samples_huge", "controller", "ctrl.check_gains(samples=10**9)",
-     "ConfigurationError", r"samples = 1000000000 exceeds the limit MAX_GAIN_SAMPLES = 100000"),
+     "ConfigurationError", r"samples = 1000000000 exceeds the limit MAX_SAMPLES = 100000"),
     ("check_gains_seed_text", "controller", "ctrl.check_gains(seed='x')",
      "ConfigurationError", r"seed must be a non-negative integer or None, got 'x'"),
     # ------------------------------------------------------------------ discrete

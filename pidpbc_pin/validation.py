@@ -1,0 +1,261 @@
+"""Argument checks shared by every module: numbers, vectors, samples, seeds, domains, tolerances.
+
+Each check returns the value in the form the library computes with (a ``float``, an ``int``,
+a finite ``float64`` array, a read-only sampling box) or raises
+:class:`~pidpbc_pin.errors.ConfigurationError` naming the argument, the value given and what
+is accepted, instead of the ``TypeError``/``OverflowError``/``ValueError`` that NumPy or the
+standard library would raise deep inside.
+
+The robot-aware checks (:func:`state_vector`, :func:`domain`) take a
+:class:`~pidpbc_pin.Robot` to name its coordinates in their messages; the robot itself
+exposes :meth:`~pidpbc_pin.Robot.check_vector`, the same check with a fast path for the
+float64 arrays of a hot loop.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from .errors import ConfigurationError
+
+__all__ = [
+    "MAX_SAMPLES",
+    "domain",
+    "flag",
+    "number",
+    "positive",
+    "samples",
+    "seed",
+    "state_vector",
+    "tolerance",
+    "vector",
+]
+
+#: Largest ``samples`` a sampling check accepts (:func:`~pidpbc_pin.check_assumptions`,
+#: :meth:`~pidpbc_pin.PIDPBC.check_gains`, the analysis functions), checked before
+#: allocating: several seeds give more evidence at bounded memory and time.
+MAX_SAMPLES = 100_000
+
+_REALS = (int, float, np.integer, np.floating)
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, _REALS) and not isinstance(value, (bool, np.bool_))
+
+
+def number(
+    name: str, value: Any, *, low: float = -math.inf, high: float = math.inf,
+    open_low: bool = False, error: type[Exception] = ConfigurationError,
+) -> float:
+    """A finite real number in [low, high] (or (low, high] with ``open_low``); not a bool.
+
+    ``error`` is the :class:`~pidpbc_pin.errors.PidPbcError` subclass raised (a gain check
+    raises :class:`~pidpbc_pin.errors.GainError`).
+    """
+    interval = f"{'(' if open_low else '['}{low:g}, {high:g}]"
+    if not _is_real(value):
+        raise error(
+            f"{name} must be a real number in {interval}, got {type(value).__name__} {value!r:.60}"
+        )
+    try:
+        x = float(value)
+    except OverflowError as exc:
+        raise error(f"{name} = {value!r:.40} overflows a float64") from exc
+    if not math.isfinite(x) or x < low or x > high or (open_low and x == low):
+        raise error(f"{name} must be a finite number in {interval}, got {value!r:.60}")
+    return x
+
+
+def flag(name: str, value: Any) -> bool:
+    """A True/False option; refuses the strings and numbers that ``bool()`` would accept."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ConfigurationError(f"{name} must be True or False, got {type(value).__name__} {value!r}")
+
+
+def vector(
+    name: str, value: Any, size: int | None = None, *, ndim: int = 1,
+    names: Sequence[str] | None = None,
+) -> np.ndarray:
+    """A finite float64 array with ``ndim`` dimensions (the last one of ``size`` if given).
+
+    Refuses text, bools and ``None`` (which NumPy would turn into numbers or objects).
+    ``names``: the coordinate of each entry, quoted in the messages (order q = (q_u, q_a)).
+    """
+    if ndim == 1 and size is not None:
+        what = f"{size} finite numbers" + (f" in the order {tuple(names)}" if names else "")
+    else:
+        what = f"a {ndim}-d array of finite numbers" + (
+            f" with {size} columns" if size is not None else ""
+        )
+    if isinstance(value, (str, bytes, bool, np.bool_)) or value is None:
+        raise ConfigurationError(f"{name} must be {what}, got {type(value).__name__} {value!r:.60}")
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"{name} must be {what}, got {value!r:.60}") from exc
+    if np.asarray(value).dtype.kind == "b" or (
+        isinstance(value, (list, tuple)) and any(isinstance(x, (bool, np.bool_)) for x in value)
+    ):
+        raise ConfigurationError(f"{name} must be {what}, not bools, got {value!r:.60}")
+    if arr.ndim != ndim or (size is not None and arr.shape[-1] != size):
+        if ndim == 1 and size is not None:
+            where = f" (coordinates {tuple(names)})" if names else ""
+            raise ConfigurationError(f"{name} has shape {arr.shape}; expected ({size},){where}")
+        raise ConfigurationError(f"{name} has shape {arr.shape}; expected {what}")
+    if not np.all(np.isfinite(arr)):
+        bad = [int(i) for i in np.flatnonzero(~np.isfinite(arr.reshape(-1)))]
+        if ndim == 1 and names:
+            where = ", ".join(names[i] for i in bad)
+        else:
+            where = ", ".join(map(str, bad[:8]))
+        raise ConfigurationError(f"{name} has non-finite entries (NaN or inf) at {where}")
+    return arr
+
+
+def state_vector(robot: Any, value: Any, name: str = "q", size: int | None = None) -> np.ndarray:
+    """A robot's vector of ``size`` (default n) finite numbers, coordinates named when size = n.
+
+    The checked form of :meth:`~pidpbc_pin.Robot.check_vector` (which calls it for any
+    value that is not already a finite float64 array of the right size).
+    """
+    size = robot.n if size is None else size
+    names = robot.coordinate_names if size == robot.n else None
+    return vector(name, value, size, names=names)
+
+
+def samples(value: Any, name: str = "samples") -> int:
+    """A number of samples: an integer in [1, :data:`MAX_SAMPLES`]."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ConfigurationError(f"{name} must be a positive integer, got {value!r:.60}")
+    if value > MAX_SAMPLES:
+        raise ConfigurationError(
+            f"{name} = {value} exceeds the limit MAX_SAMPLES = {MAX_SAMPLES} (checked before "
+            "allocating; several seeds give more evidence at bounded memory and time)"
+        )
+    return int(value)
+
+
+def seed(value: Any, name: str = "seed") -> int:
+    """A seed of ``numpy.random.default_rng``: a non-negative integer; ``None`` draws a fresh
+    one (returned, so that a report can record it)."""
+    if value is None:
+        return int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ConfigurationError(
+            f"{name} must be a non-negative integer or None, got {value!r:.60}"
+        )
+    return int(value)
+
+
+def tolerance(value: Any, name: str, default: float) -> float:
+    """A relative tolerance: ``None`` (then ``default``) or a real number in (0, 1)."""
+    if value is None:
+        return default
+    ok = _is_real(value)
+    try:
+        ok = ok and 0.0 < float(value) < 1.0
+    except OverflowError:  # an int beyond the float64 range
+        ok = False
+    if not ok:
+        raise ConfigurationError(
+            f"{name} must be a relative tolerance, a number in (0, 1) such as 1e-3, got "
+            f"{type(value).__name__} {value!r:.60}"
+        )
+    return float(value)
+
+
+def _bounds_pair(key: str, bounds: Any) -> np.ndarray:
+    try:
+        b = np.asarray(bounds, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(
+            f"domain of {key!r} must be a pair (lower, upper) of numbers, got {bounds!r:.60}"
+        ) from exc
+    if b.shape != (2,):
+        raise ConfigurationError(
+            f"domain of {key!r} has shape {b.shape}; expected a pair (lower, upper)"
+        )
+    return b
+
+
+def _box(value: Any, n: int, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+    accepted = (
+        "domain must be None, a box (lower, upper) of two arrays of shape "
+        f"({n},), or a dict joint -> (lower, upper)"
+    )
+    if isinstance(value, (str, bytes)):
+        raise ConfigurationError(f"{accepted}; got {type(value).__name__} {value!r:.60}")
+    try:
+        arr = [np.asarray(x, dtype=float) for x in value]
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"{accepted}; got {value!r:.60}") from exc
+    if len(arr) != 2:
+        raise ConfigurationError(
+            f"domain has {len(arr)} entries; expected a box (lower, upper) of two arrays "
+            f"of shape ({n},)"
+        )
+    for what, x in zip(("lower", "upper"), arr, strict=True):
+        if x.shape != (n,):
+            raise ConfigurationError(
+                f"domain {what} bound has shape {x.shape}; expected ({n},) (coordinates {names})"
+            )
+    return arr[0].copy(), arr[1].copy()
+
+
+def domain(robot: Any, value: Any) -> tuple[np.ndarray, np.ndarray]:
+    """A sampling box (lower, upper), two read-only arrays (n,) in the order q = (q_u, q_a).
+
+    ``None``: :meth:`~pidpbc_pin.Robot.default_domain`; a pair of arrays of size n; or a
+    dict ``{joint: (lower, upper)}`` overriding the default box for some joints.
+    ``lower == upper`` fixes a coordinate. Bounds must be finite with lower <= upper.
+    """
+    n, names = robot.n, robot.coordinate_names
+    lo, hi = (np.array(x, dtype=float) for x in robot.default_domain())
+    if isinstance(value, Mapping):
+        for key, bounds in value.items():
+            if key not in names:
+                raise ConfigurationError(
+                    f"domain names unknown joint {key!r}; the coordinates are: "
+                    + ", ".join(repr(c) for c in names)
+                )
+            i = names.index(key)
+            lo[i], hi[i] = _bounds_pair(key, bounds)
+    elif value is not None:
+        lo, hi = _box(value, n, names)
+    bad = ~(np.isfinite(lo) & np.isfinite(hi))
+    if np.any(bad):
+        raise ConfigurationError(
+            "domain bounds must be finite; non-finite for "
+            + ", ".join(repr(names[i]) for i in np.flatnonzero(bad))
+        )
+    inverted = lo > hi
+    if np.any(inverted):
+        raise ConfigurationError(
+            "domain lower bound exceeds the upper bound for "
+            + ", ".join(
+                f"{names[i]!r} ({lo[i]:.4g} > {hi[i]:.4g})" for i in np.flatnonzero(inverted)
+            )
+        )
+    lo.setflags(write=False)
+    hi.setflags(write=False)
+    return lo, hi
+
+
+def positive(name: str, value: Any, error: type[Exception] = ConfigurationError) -> float:
+    """A finite, strictly positive real number (not a bool); ``error`` as in :func:`number`."""
+    if not _is_real(value):
+        raise error(
+            f"{name} must be a positive real number, got {type(value).__name__} {value!r:.60}"
+        )
+    try:
+        x = float(value)
+    except OverflowError as exc:
+        raise error(f"{name} = {value!r:.40} overflows a float64") from exc
+    if not (math.isfinite(x) and x > 0):
+        raise error(f"{name} must be a finite positive number, got {value!r:.60}")
+    return x
