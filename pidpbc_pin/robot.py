@@ -1125,6 +1125,12 @@ class Robot:
         return _urdf.primitive_geometry(self.model)
 
     @property
+    def package_dirs(self) -> tuple[str, ...]:
+        """Directories that resolve ``package://`` mesh URIs (visuals only): those given,
+        then the URDF file's own directory."""
+        return self._package_dirs
+
+    @property
     def urdf_xml(self) -> str | None:
         """The URDF text the robot was built from, as read (decoded, before the changes
         listed in :attr:`load_notes`); ``None`` for :meth:`from_model`."""
@@ -1223,12 +1229,14 @@ class Robot:
         for key in ("data", "_data0"):
             state.pop(key, None)
         state["_visual_model"] = None
+        state["springs"] = dict(self.springs)  # a mappingproxy does not pickle
         state["_read_only"] = _read_only_arrays(state)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
         _freeze(state, state.pop("_read_only", ()))
+        state["springs"] = types.MappingProxyType(dict(state.get("springs", {})))
         self.__dict__.update(state)
         self.data = self.model.createData()
         self._data0 = self._model0.createData()

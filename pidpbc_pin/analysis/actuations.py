@@ -228,7 +228,7 @@ def _with_actuation(base: Any, actuated: Sequence[str]) -> Any:
 
     return Robot(
         pin.Model(base.model), list(actuated), gravity=base.gravity, springs=base.springs,
-        urdf_xml=base.urdf_xml, package_dirs=getattr(base, "_package_dirs", ()),
+        urdf_xml=base.urdf_xml, package_dirs=base.package_dirs,
         name=base.name, source=base.source,
     )
 

@@ -191,7 +191,7 @@ def _prepare_urdf(robot: Any, min_mass: float, min_inertia: float, limits: bool)
             added = _floor_inertial(link, min_mass, min_inertia)
             if added is not None:
                 adjusted.append((name, *added))
-    dropped = _drop_missing_meshes(root, tuple(getattr(robot, "_package_dirs", ())))
+    dropped = _drop_missing_meshes(root, tuple(robot.package_dirs))
     if not limits:  # unlimited joints, as Pinocchio's dynamics (and no MuJoCo range warnings)
         for lim in root.iter("limit"):
             lim.attrib.pop("lower", None)

@@ -30,7 +30,8 @@ __all__ = ["Plant", "plant_options"]
 
 
 def _check_same_joints(nominal: Any, plant: Any) -> None:
-    for name in ("n", "s", "m", "coordinate_names", "joint_kinds", "_forward_dynamics"):
+    for name in ("n", "s", "m", "coordinate_names", "joint_kinds",
+                 "generalized_forward_dynamics"):
         if not hasattr(plant, name):
             raise ConfigurationError(
                 f"plant must be a pidpbc_pin.Robot, got {type(plant).__name__}"
