@@ -272,10 +272,13 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return out
 
 
-def _evaluate(robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float) -> _Metrics:
-    """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n) and reduce them."""
+def _sample(robot: Robot, Q: np.ndarray, ell: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Pinocchio's quantities on a chunk of samples Q (B, n), checked finite: M, the squared
+    scaled norms of dM/dq_k (actuated k) and dm_aa/dq_k, the A6 slices of dM/dq (s > 1,
+    else None), the Hessians of V at q, (q_u, 0) and (0, q_a), grad V at (q_u, 0)."""
     B, n = Q.shape
     s, m = robot.s, robot.m
+    D_au = D_aau = None
     L2 = ell[:, None] * ell[None, :]
     W = L2 * L2  # weights of the squared entries of dM/dq_k in |Lambda dM/dq_k Lambda|_F^2
     Waa = W[s:, s:]
@@ -334,7 +337,15 @@ def _evaluate(robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float) -> _Metri
             + ": the model's inertial parameters or joint placements are not usable",
             robot.source,
         )
+    return M, sq_M, sq_maa, D_au, D_aau, H, Hu0, Ha0, gu0
 
+
+def _evaluate(robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float) -> _Metrics:
+    """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n) and reduce them."""
+    B, n = Q.shape
+    s, m = robot.s, robot.m
+    L2 = ell[:, None] * ell[None, :]
+    M, sq_M, sq_maa, D_au, D_aau, H, Hu0, Ha0, gu0 = _sample(robot, Q, ell)
     Ms = M * L2
     Hs = H * L2
     Hu0s = Hu0 * L2[:s, :s]

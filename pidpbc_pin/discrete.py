@@ -391,14 +391,7 @@ class DiscretePIDPBC:
 
     # ------------------------------------------------------------------ the law
     def _vector(self, x: Any, what: str) -> np.ndarray:
-        if (
-            type(x) is np.ndarray
-            and x.dtype == np.float64
-            and x.shape == (self._n,)
-            and math.isfinite(x.dot(x))
-        ):
-            return x
-        return validation.state_vector(self._ctrl.robot, x, what)
+        return self._ctrl.robot.check_vector(x, what)
 
     def _dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[Any, Any, Any, Any]:
         """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
