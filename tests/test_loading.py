@@ -22,7 +22,6 @@ import pytest
 import pidpbc_pin as pp
 from pidpbc_pin import cli
 from pidpbc_pin.assumptions import TOL_EXACT
-from pidpbc_pin.validation import MAX_SAMPLES
 from pidpbc_pin.errors import (
     ActuationError,
     ConfigurationError,
@@ -31,6 +30,7 @@ from pidpbc_pin.errors import (
     URDFError,
 )
 from pidpbc_pin.robot import INERTIA_RTOL
+from pidpbc_pin.validation import MAX_SAMPLES
 
 DATA = Path(__file__).parent / "data" / "urdf"
 
@@ -493,8 +493,8 @@ def test_q_star_nearest_is_found_stored_and_reported(cad):
     moved = pp.PIDPBC(cad, GAINS, "nearest", q_star_guess=[0.1, 1.5], assumption_tol=CAD_TOL)
     assert moved.q_star[1] == 1.5
     assert np.linalg.norm(cad.potential_gradient(moved.q_star)[:1]) < 1e-12
-    with pytest.raises(ConfigurationError, match="q_star must be 2 finite numbers .* got str 'closest'; "
-                       "the only string accepted is 'nearest'"):
+    with pytest.raises(ConfigurationError, match="q_star must be 2 finite numbers .* got str "
+                       "'closest'; the only string accepted is 'nearest'"):
         pp.PIDPBC(cad, GAINS, "closest", assumption_tol=CAD_TOL)
     with pytest.raises(ConfigurationError, match="q_star_guess is only used"):
         pp.PIDPBC(cad, GAINS, [0.0, 0.0], q_star_guess=[0, 0], assumption_tol=CAD_TOL)

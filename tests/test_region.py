@@ -62,7 +62,8 @@ def test_vectorised_conditions_equal_the_controllers(which, request):
     bank = _Bank(robot, qs)
     det = bank.gain_det(g.ke, g.ka, g.ku, ctrl.KD)
     ratio = bank.inertia_ratio(g.ke, g.ka, g.ku, ctrl.KD)
-    Vd = bank.potential(g.ke, g.ka, g.ku, ctrl.KI, ctrl.q_star[robot.s:], ctrl.coupling_potential_star)
+    Vd = bank.potential(g.ke, g.ka, g.ku, ctrl.KI, ctrl.q_star[robot.s:],
+                        ctrl.coupling_potential_star)
     for k, q in enumerate(qs):
         assert abs(det[k] - ctrl.det_gain(q)) <= TOL_BANK * abs(ctrl.det_gain(q)), (which, q)
         w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
