@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from .robot import symmetrize_upper
+
 __all__ = [
     "HAVE_NUMBA",
     "drift_numpy",
@@ -104,7 +106,7 @@ def torque_exact_numpy(
     Pinocchio index of the paper's coordinate i; ``spring_grad`` and ``v`` are in the paper's
     order.
     """
-    M = np.triu(M_upper) + np.triu(M_upper, 1).T
+    M = symmetrize_upper(M_upper)
     M = M[np.ix_(idx, idx)]
     C = C[np.ix_(idx, idx)]
     grad_V = g_pin[idx] + spring_grad

@@ -56,7 +56,7 @@ import numpy as np
 
 from . import validation
 from .errors import ConfigurationError, NotInClassError, PidPbcError, URDFError
-from .reports import AssumptionResult, CheckReport, check_fields, domain_text
+from .reports import AssumptionResult, CheckReport, domain_text
 from .robot import Robot
 
 __all__ = [
@@ -126,20 +126,15 @@ class AssumptionReport(CheckReport):
 
     _css = "pidpbc-assumptions"
     _what = "assumption"
+    _required = IN_CLASS
 
-    results: tuple[AssumptionResult, ...]
-    samples: int
-    seed: int
-    domain: tuple[np.ndarray, np.ndarray]
-    robot_name: str
-    coordinate_names: tuple[str, ...]
     s: int
     m: int
     length_scale: float
     energy_scale: float
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         for name in ("s", "m"):
             value = getattr(self, name)
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
@@ -149,12 +144,6 @@ class AssumptionReport(CheckReport):
                 )
         for name in ("length_scale", "energy_scale"):
             validation.number(f"AssumptionReport({name}=...)", getattr(self, name), low=0.0)
-        missing = [a for a in IN_CLASS if a not in {r.name for r in self.results}]
-        if missing:
-            raise ConfigurationError(
-                "AssumptionReport(results=...) must hold a result for each of "
-                f"{', '.join(IN_CLASS)}; missing {', '.join(missing)}"
-            )
 
     @property
     def in_class(self) -> bool:

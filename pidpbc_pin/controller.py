@@ -53,7 +53,7 @@ from .errors import (
     PidPbcError,
     full_precision,
 )
-from .reports import AssumptionResult, CheckReport, check_fields
+from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR, Robot
 
 __all__ = [
@@ -139,16 +139,7 @@ def _as_matrix(name: str, value: Any, m: int) -> np.ndarray:
 
 def _scalar_gain(name: str, val: Any) -> float:
     """ke, ka, ku: a finite nonzero real number (not a bool, not text)."""
-    if isinstance(val, (bool, np.bool_, str, bytes)) or not isinstance(
-        val, (int, float, np.integer, np.floating)
-    ):
-        raise GainError(
-            f"gain {name} must be a real number (int or float), got {type(val).__name__} {val!r}"
-        )
-    try:
-        fval = float(val)
-    except OverflowError as exc:
-        raise GainError(f"gain {name} = {val!r} overflows a float64") from exc
+    fval = validation.real(f"gain {name}", val, "a real number (int or float)", GainError)
     if not np.isfinite(fval) or fval == 0.0:
         raise GainError(f"gain {name} must be finite and nonzero, got {val!r}")
     return fval
@@ -1303,26 +1294,16 @@ class GainReport(CheckReport):
     """
 
     _css = "pidpbc-gains"
+    _required = ("A5", "A7")
 
-    results: tuple[AssumptionResult, ...]
-    samples: int
-    seed: int
-    domain: tuple[np.ndarray, np.ndarray]
-    robot_name: str
-    coordinate_names: tuple[str, ...]
     controller: str
 
     def __post_init__(self) -> None:
-        check_fields(self)
+        super().__post_init__()
         if not isinstance(self.controller, str):
             raise ConfigurationError(
                 "GainReport(controller=...) must be a str, got "
                 f"{type(self.controller).__name__} {self.controller!r:.60}"
-            )
-        missing = [c for c in ("A5", "A7") if c not in {r.name for r in self.results}]
-        if missing:
-            raise ConfigurationError(
-                f"GainReport(results=...) must hold A5 and A7; missing {', '.join(missing)}"
             )
 
     @property

@@ -61,6 +61,7 @@ import pinocchio as pin
 
 from . import _kernels, validation
 from .errors import ConfigurationError
+from .robot import symmetrize_upper
 
 __all__ = ["ANTI_WINDUP", "DT_RANGE", "DiscretePIDPBC"]
 
@@ -135,7 +136,7 @@ def _output_numpy(
     y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u, z1 + h (y_prev + y_d) (z1 at the first tick).
     """
     pa, pu = idx[s:], idx[:s]
-    sym = np.triu(M_upper) + np.triu(M_upper, 1).T
+    sym = symmetrize_upper(M_upper)
     m_aa, m_au = sym[np.ix_(pa, pa)], sym[np.ix_(pa, pu)]
     y = (ka - ku) * np.linalg.solve(m_aa, m_au @ v[:s]) + ka * v[s:]
     return y, (z1.copy() if first else z1 + h * (y_prev + y))

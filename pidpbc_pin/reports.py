@@ -126,11 +126,19 @@ def check_fields(report: Any) -> None:
         raise _fail(cls, "robot_name", "a str", report.robot_name)
 
 
+@dataclass(frozen=True, repr=False)
 class CheckReport:
-    """Mixin of the check reports (frozen dataclasses with the fields below).
+    """Base of the check reports (frozen dataclasses that add their own fields after these).
 
-    Fields a report defines: ``results`` (tuple of :class:`AssumptionResult`), ``samples``,
-    ``seed``, ``domain`` (lower, upper), ``robot_name``, ``coordinate_names``. Hooks:
+    Attributes:
+        results: one :class:`AssumptionResult` per condition, in the order checked.
+        samples: number of sampled configurations.
+        seed: seed of the generator (``numpy.random.default_rng``).
+        domain: sampling box ``(lower, upper)``, arrays of size n [rad] or [m].
+        robot_name: name of the robot.
+        coordinate_names: joint of each coordinate, order ``q = (q_u, q_a)``.
+
+    Hooks:
     :meth:`_title` (the heading), :meth:`_verdict` (the overall verdict's name and value),
     :meth:`_notes` (extra footer lines), :meth:`_extra_dict` (extra ``to_dict`` keys),
     :meth:`_failure` (the exception for a failed result).
@@ -140,6 +148,8 @@ class CheckReport:
     _css: ClassVar[str] = "pidpbc-report"
     #: what a result is called in messages ("assumption", "condition")
     _what: ClassVar[str] = "condition"
+    #: the results a report must hold (its verdict is made of them)
+    _required: ClassVar[tuple[str, ...]] = ()
 
     results: tuple[AssumptionResult, ...]
     samples: int
@@ -149,6 +159,15 @@ class CheckReport:
     coordinate_names: tuple[str, ...]
 
     # ------------------------------------------------------------------ hooks
+    def __post_init__(self) -> None:
+        check_fields(self)
+        missing = [c for c in self._required if c not in {r.name for r in self.results}]
+        if missing:
+            raise ConfigurationError(
+                f"{type(self).__name__}(results=...) must hold a result for each of "
+                f"{', '.join(self._required)}; missing {', '.join(missing)}"
+            )
+
     def _title(self) -> str:  # pragma: no cover - every report overrides it
         return f"Checks for robot {self.robot_name!r}"
 

@@ -274,6 +274,18 @@ def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], li
     return joint_names, kinds
 
 
+def _check_models(model: Any, visual_model: Any) -> None:
+    if not isinstance(model, pin.Model):
+        raise ConfigurationError(
+            f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
+        )
+    if visual_model is not None and not isinstance(visual_model, pin.GeometryModel):
+        raise ConfigurationError(
+            "visual_model must be a pinocchio.GeometryModel or None, got "
+            f"{type(visual_model).__name__}"
+        )
+
+
 def _optional_text(name: str, value: Any) -> str | None:
     if value is None or isinstance(value, str):
         return value
@@ -342,15 +354,7 @@ class Robot:
         visual_model: pin.GeometryModel | None = None,
         load_notes: Sequence[str] = (),
     ) -> None:
-        if not isinstance(model, pin.Model):
-            raise ConfigurationError(
-                f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
-            )
-        if visual_model is not None and not isinstance(visual_model, pin.GeometryModel):
-            raise ConfigurationError(
-                "visual_model must be a pinocchio.GeometryModel or None, got "
-                f"{type(visual_model).__name__}"
-            )
+        _check_models(model, visual_model)
         # the robot owns its copy: setting gravity never changes the caller's model
         model = pin.Model(model)
         self.model = model
@@ -557,15 +561,7 @@ class Robot:
             ConfigurationError: ``model`` or ``visual_model`` of the wrong type.
             URDFError, ActuationError: as :meth:`from_urdf`.
         """
-        if not isinstance(model, pin.Model):
-            raise ConfigurationError(
-                f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
-            )
-        if visual_model is not None and not isinstance(visual_model, pin.GeometryModel):
-            raise ConfigurationError(
-                "visual_model must be a pinocchio.GeometryModel or None, got "
-                f"{type(visual_model).__name__}"
-            )
+        _check_models(model, visual_model)
         source = f"pinocchio.Model {model.name!r}"
         return cls(
             model,

@@ -28,6 +28,7 @@ __all__ = [
     "flag",
     "number",
     "positive",
+    "real",
     "samples",
     "seed",
     "state_vector",
@@ -47,24 +48,31 @@ def _is_real(value: Any) -> bool:
     return isinstance(value, _REALS) and not isinstance(value, (bool, np.bool_))
 
 
+def real(
+    name: str, value: Any, expected: str = "a real number",
+    error: type[Exception] = ConfigurationError,
+) -> float:
+    """``value`` as a float: an int or float (NumPy's too), not a bool or text, within the
+    float64 range (it may still be inf or NaN: the callers bound it).
+
+    ``error`` is the :class:`~pidpbc_pin.errors.PidPbcError` subclass raised (a gain check
+    raises :class:`~pidpbc_pin.errors.GainError`); ``expected`` what the message asks for.
+    """
+    if not _is_real(value):
+        raise error(f"{name} must be {expected}, got {type(value).__name__} {value!r:.60}")
+    try:
+        return float(value)
+    except OverflowError as exc:
+        raise error(f"{name} = {value!r:.40} overflows a float64") from exc
+
+
 def number(
     name: str, value: Any, *, low: float = -math.inf, high: float = math.inf,
     open_low: bool = False, error: type[Exception] = ConfigurationError,
 ) -> float:
-    """A finite real number in [low, high] (or (low, high] with ``open_low``); not a bool.
-
-    ``error`` is the :class:`~pidpbc_pin.errors.PidPbcError` subclass raised (a gain check
-    raises :class:`~pidpbc_pin.errors.GainError`).
-    """
+    """A finite real number in [low, high] (or (low, high] with ``open_low``); not a bool."""
     interval = f"{'(' if open_low else '['}{low:g}, {high:g}]"
-    if not _is_real(value):
-        raise error(
-            f"{name} must be a real number in {interval}, got {type(value).__name__} {value!r:.60}"
-        )
-    try:
-        x = float(value)
-    except OverflowError as exc:
-        raise error(f"{name} = {value!r:.40} overflows a float64") from exc
+    x = real(name, value, f"a real number in {interval}", error)
     if not math.isfinite(x) or x < low or x > high or (open_low and x == low):
         raise error(f"{name} must be a finite number in {interval}, got {value!r:.60}")
     return x
@@ -247,15 +255,8 @@ def domain(robot: Any, value: Any) -> tuple[np.ndarray, np.ndarray]:
 
 
 def positive(name: str, value: Any, error: type[Exception] = ConfigurationError) -> float:
-    """A finite, strictly positive real number (not a bool); ``error`` as in :func:`number`."""
-    if not _is_real(value):
-        raise error(
-            f"{name} must be a positive real number, got {type(value).__name__} {value!r:.60}"
-        )
-    try:
-        x = float(value)
-    except OverflowError as exc:
-        raise error(f"{name} = {value!r:.40} overflows a float64") from exc
+    """A finite, strictly positive real number (not a bool); ``error`` as in :func:`real`."""
+    x = real(name, value, "a positive real number", error)
     if not (math.isfinite(x) and x > 0):
         raise error(f"{name} must be a finite positive number, got {value!r:.60}")
     return x
