@@ -228,7 +228,7 @@ def _with_actuation(base: Any, actuated: Sequence[str]) -> Any:
 
     return Robot(
         pin.Model(base.model), list(actuated), gravity=base.gravity, springs=base.springs,
-        urdf_xml=base.urdf_xml, package_dirs=getattr(base, "_package_dirs", ()),
+        urdf_xml=base.urdf_xml, package_dirs=base.package_dirs,
         name=base.name, source=base.source,
     )
 
@@ -300,10 +300,10 @@ def find_actuations(
             count and how to narrow it), a bad ``max_actuated``, ``candidates`` or
             ``domain``, fewer than two movable joints.
     """
-    from ..assumptions import _check_samples, _check_seed
+    from .. import validation
 
-    samples = _check_samples(samples)
-    seed = _check_seed(seed)
+    samples = validation.samples(samples)
+    seed = validation.seed(seed)
     base = _base_robot(urdf_or_robot)
     joints = tuple(base.joint_names)
     n = len(joints)
