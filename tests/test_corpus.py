@@ -39,10 +39,10 @@ CORPUS = Path(__file__).parent / "data" / "corpus"
 #: seconds any one call of the walk may take (a hang is a failure)
 CALL_TIME_LIMIT = 10.0
 #: modules whose argument validation is tested strictly here
-OWN = ("controller", "discrete", "files", "cli", "viz")
+OWN = ("controller", "discrete", "files", "cli", "viz", "simulation")
 #: public names whose argument validation lives in modules still to refuse all garbage
 OTHER_OWNERS = {"AssumptionReport": "assumptions", "Robot": "robot",
-                "check_assumptions": "assumptions", "simulate": "simulation"}
+                "check_assumptions": "assumptions"}
 
 
 def _load(name: str):

@@ -108,7 +108,7 @@ def simulate(
     q0: Any,
     v0: Any = None,
     t_final: float = 10.0,
-    setpoints: Iterable[tuple[float, Any]] = (),
+    setpoints: Iterable[tuple[float, Any]] | None = (),
     *,
     z1_0: Any = None,
     z2_0: Any = None,
@@ -224,7 +224,7 @@ def simulate(
         setpoints: set-point changes ``[(t_1, q_star_1), (t_2, q_star_2), ...]`` with
             ``0 < t_1 < t_2 < ... < t_final`` [s]; each ``q_star`` is a full configuration
             (n,) or the actuated part (m,) only (the unactuated part is kept). Each must be
-            assignable (``ctrl.with_setpoint``, Prop. 2).
+            assignable (``ctrl.with_setpoint``, Prop. 2). ``None`` or ``()``: none.
         xi0: initial controller state (``state_size``,); default ``ctrl.initial_state(q0, v0)``.
         z1_0: PID-PBC integrator initial condition (m,); default ``ctrl.initial_integrator(q0)``
             (eq. z10 with cancellation, its Prop. 4 counterpart without). Another value

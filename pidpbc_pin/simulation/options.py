@@ -83,15 +83,26 @@ def fmt(x: Any) -> str:
     return np.array2string(np.asarray(x), precision=6, separator=", ", max_line_width=200)
 
 
+def shown(value: Any, width: int = 60) -> str:
+    """``repr(value)`` cut to ``width`` characters (a 10**400 is 401 digits)."""
+    text = repr(value)
+    return text if len(text) <= width else f"{text[:width - 5]}...{text[-2:]}"
+
+
 def number(name: str, value: Any, unit: str = "") -> float:
-    """A real number (not a bool, not a string), else ConfigurationError naming ``name``."""
+    """A real number (not a bool, not a string) that fits a float64, else ConfigurationError
+    naming ``name``."""
     u = f" {unit}" if unit else ""
     if isinstance(value, (bool, np.bool_, str, bytes)):
-        raise ConfigurationError(f"{name} must be a number{u}, got {value!r}")
+        raise ConfigurationError(f"{name} must be a number{u}, got {shown(value)}")
     try:
         return float(value)
+    except OverflowError as exc:
+        raise ConfigurationError(
+            f"{name} = {shown(value)} overflows a float64 (|x| < 1.8e308){u}"
+        ) from exc
     except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"{name} must be a number{u}, got {value!r}") from exc
+        raise ConfigurationError(f"{name} must be a number{u}, got {shown(value)}") from exc
 
 
 def vector(x: Any, size: int, what: str, names: Sequence[str] | None = None) -> np.ndarray:
@@ -102,11 +113,15 @@ def vector(x: Any, size: int, what: str, names: Sequence[str] | None = None) -> 
         or any(isinstance(e, (bool, np.bool_, str, bytes)) for e in items)
         or (isinstance(x, np.ndarray) and x.dtype.kind not in "fiu")
     ):
-        raise ConfigurationError(f"{what} must be {size} numbers, got {x!r}")
+        raise ConfigurationError(f"{what} must be {size} numbers, got {shown(x)}")
     try:
         arr = np.asarray(x, dtype=float)
+    except OverflowError as exc:
+        raise ConfigurationError(
+            f"{what} must be {size} numbers that fit a float64 (|x| < 1.8e308), got {shown(x)}"
+        ) from exc
     except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"{what} must be {size} numbers, got {x!r}") from exc
+        raise ConfigurationError(f"{what} must be {size} numbers, got {shown(x)}") from exc
     if arr.ndim != 1 or arr.shape[0] != size:
         extra = f" (coordinates {tuple(names)})" if names else ""
         raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({size},){extra}")
@@ -117,13 +132,21 @@ def vector(x: Any, size: int, what: str, names: Sequence[str] | None = None) -> 
     return arr.copy()
 
 
-def _integer(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer, float)):
-        raise ConfigurationError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
-    if isinstance(value, float) and not value.is_integer():
-        raise ConfigurationError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+def _integer(name: str, value: Any, low: int, high: float, accepted: str = "") -> int:
+    """An integer (an int, or a float with an integer value) in [low, high]; ``accepted``
+    replaces "an integer in [low, high]" in the message."""
+    accepted = accepted or f"an integer in [{low}, {high}]"
+    bad = ConfigurationError(f"{name} must be {accepted}, got {shown(value)}")
+    if isinstance(value, (bool, np.bool_)) or not isinstance(
+        value, (int, np.integer, float, np.floating)
+    ):
+        raise bad
+    if isinstance(value, (float, np.floating)) and not (
+        math.isfinite(value) and float(value).is_integer()
+    ):
+        raise bad
     if not low <= int(value) <= high:
-        raise ConfigurationError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+        raise bad
     return int(value)
 
 
@@ -166,7 +189,18 @@ def _grid(t_eval: Any, n_out: Any, t_final: float) -> np.ndarray:
     if t_eval is None:
         count = _integer("n_out", n_out, 2, MAX_SAMPLES)
         return np.linspace(0.0, t_final, count)
-    grid = np.asarray(t_eval, dtype=float).reshape(-1)
+    bad = ConfigurationError(
+        f"t_eval must be None or increasing times [s] in [0, t_final = {t_final:g}], "
+        f"got {shown(t_eval)}"
+    )
+    if isinstance(t_eval, (str, bytes, bool, np.bool_)):
+        raise bad
+    try:
+        grid = np.asarray(t_eval, dtype=float).reshape(-1)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise bad from exc
+    if isinstance(t_eval, np.ndarray) and t_eval.dtype.kind not in "fiu":
+        raise bad
     if grid.size > MAX_SAMPLES:
         raise ConfigurationError(f"t_eval has {grid.size} times; at most {MAX_SAMPLES} allowed")
     if not np.all(np.isfinite(grid)):
@@ -181,18 +215,38 @@ def _grid(t_eval: Any, n_out: Any, t_final: float) -> np.ndarray:
     return grid
 
 
-def _schedule(ctrl: Any, setpoints: Iterable[Any], t_final: float) -> list[tuple[float, Any]]:
+def _ndim(x: Any) -> int:
+    """Dimensions of ``x`` as an array; -1 for a ragged nesting."""
+    try:
+        return int(np.ndim(x))
+    except ValueError:
+        return -1
+
+
+def _setpoint_items(setpoints: Any) -> list[Any]:
+    """The set-point changes as a list; ``None`` means none."""
+    if setpoints is None:
+        return []
+    if isinstance(setpoints, (str, bytes, dict)) or not isinstance(setpoints, Iterable):
+        raise ConfigurationError(
+            "setpoints must be a sequence of pairs (time [s], q_star) or None, got "
+            f"{shown(setpoints)}"
+        )
+    return list(setpoints)
+
+
+def _schedule(ctrl: Any, setpoints: Any, t_final: float) -> list[tuple[float, Any]]:
     robot = ctrl.robot
     n, m, s = robot.n, robot.m, robot.s
     names = tuple(robot.coordinate_names)
     schedule: list[tuple[float, np.ndarray]] = []
-    for i, item in enumerate(setpoints):
+    for i, item in enumerate(_setpoint_items(setpoints)):
         try:
             ts, qs = item
             ts = number(f"setpoints[{i}] time", ts, "[s]")
         except (TypeError, ValueError) as exc:
             raise ConfigurationError(
-                f"setpoints[{i}] must be a pair (time [s], q_star), got {item!r}"
+                f"setpoints[{i}] must be a pair (time [s], q_star), got {shown(item)}"
             ) from exc
         if not (math.isfinite(ts) and 0 < ts < t_final):
             raise ConfigurationError(
@@ -203,11 +257,11 @@ def _schedule(ctrl: Any, setpoints: Iterable[Any], t_final: float) -> list[tuple
                 f"setpoints[{i}] time {ts:g} s is not after setpoints[{i - 1}] time "
                 f"{schedule[-1][0]:g} s: set-point times must increase"
             )
-        qs = np.asarray(qs, dtype=float).reshape(-1)
         prev = schedule[-1][1] if schedule else np.asarray(ctrl.q_star, dtype=float)
-        if qs.shape == (m,):
-            qs = np.concatenate([prev[:s], qs])
-        qs = vector(qs, n, f"setpoints[{i}] q_star", names)
+        label = f"setpoints[{i}] q_star"
+        if m != n and _ndim(qs) == 1 and len(qs) == m:  # q_a* only: q_u* is kept
+            qs = np.concatenate([prev[:s], vector(qs, m, label)])
+        qs = vector(qs, n, label, names)
         schedule.append((ts, qs))
     if schedule and not callable(getattr(ctrl, "with_setpoint", None)):
         raise ConfigurationError(
@@ -254,7 +308,10 @@ def _initial_state(ctrl: Any, q0: np.ndarray, v0: np.ndarray, xi0: Any, z1_0: An
     if z1_0 is None and z2_0 is None:
         xi = ctrl.initial_state(q0, v0)
     else:
-        parts = {name: val for name, val in (("z1", z1_0), ("z2", z2_0)) if val is not None}
+        m = ctrl.robot.m  # z1 and z2 of the PID-PBC have m entries each
+        parts = {name: vector([val] if _ndim(val) == 0 and not isinstance(val, (str, bytes))
+                              else val, m, f"{name}_0")
+                 for name, val in (("z1", z1_0), ("z2", z2_0)) if val is not None}
         try:
             xi = ctrl.initial_state(q0, v0, **parts)
         except TypeError as exc:
@@ -287,14 +344,8 @@ def _scalar_options(method: Any, rtol: Any, atol: Any, det_threshold: Any,
         raise ConfigurationError(f"max_state_norm must be > 0, got {max_state_norm!r}")
     out["max_state_norm"] = bound
     if max_steps is not None:
-        if isinstance(max_steps, (bool, np.bool_)) or not (
-            isinstance(max_steps, (int, np.integer, float)) and int(max_steps) == max_steps
-            and max_steps > 0
-        ):
-            raise ConfigurationError(
-                f"max_steps must be a positive integer or None, got {max_steps!r}"
-            )
-        max_steps = int(max_steps)
+        max_steps = _integer("max_steps", max_steps, 1, math.inf,
+                             "a positive integer or None")
     out["max_steps"] = max_steps
     return out
 

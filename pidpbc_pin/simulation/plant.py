@@ -118,14 +118,17 @@ def _torque_limits(value: Any, plant: Any) -> np.ndarray | None:
                 f"> 0 for the actuated joint(s) {bad} (effort limits {lim.tolist()})"
             )
         return lim.copy()
+    from .options import shown
+
     bad = ConfigurationError(
-        f"torque_limits must be {m} limits > 0 [N] or [N m] (inf: none) or 'urdf', got {value!r}"
+        f"torque_limits must be {m} limits > 0 [N] or [N m] (inf: none) or 'urdf', got "
+        f"{shown(value)}"
     )
     if isinstance(value, (bool, np.bool_)):
         raise bad
     try:
         arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise bad from exc
     arr = np.broadcast_to(arr, (m,)).copy() if arr.ndim == 0 else arr.reshape(-1)
     if arr.shape != (m,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
