@@ -984,7 +984,7 @@ class PIDPBC:
     def __getstate__(self) -> dict[str, Any]:
         # the simulation caches (a closure, the last det K) are rebuilt after unpickling
         state = dict(self.__dict__)
-        for key in ("_law", "_last_det", "control_unchecked"):
+        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast"):
             state.pop(key, None)
         return state
 
@@ -999,7 +999,8 @@ class PIDPBC:
         import copy
 
         new = copy.copy(self)
-        for key in ("_law", "_last_det", "control_unchecked"):  # bound to the form
+        # the caches are bound to the form
+        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast"):
             new.__dict__.pop(key, None)
         return new._in_form(form)
 
@@ -1186,6 +1187,9 @@ class PIDPBC:
         v = robot._check_vector(v, "v")
         if self.form == "integrator":
             z_prev = robot._check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
+            fast = self._sampled_law()
+            if fast is not None:
+                return fast(q, v, z_prev, T, memory)
             tau, detK, y_k = self._torque_exact(q, v, z_prev)
             if memory is not None:
                 tau, detK, _ = self._torque_exact(q, v, z_prev + 0.5 * T * (memory + y_k))
@@ -1197,6 +1201,55 @@ class PIDPBC:
         self._check_det(q, detK)
         self._last_det = (q.copy(), float(detK))  # for stop_margin
         return tau, new_xi, y_k
+
+    def sampled_update_unchecked(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, period: float, memory: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sampled_update` for arguments the engine guarantees (finite float64
+        vectors of the right sizes): the hot path of a sampled-data run."""
+        fast = self._sampled_law()
+        if fast is None:
+            return self.sampled_update(q, v, xi, period, memory)
+        return fast(q, v, xi, float(period), memory)
+
+    def _sampled_law(self) -> Any:
+        """A tick of the exact-derivative integrator form from one pass over the dynamics
+        (``pin.crba``, Coriolis, gravity) and two calls of the compiled kernel: the first
+        gives :math:`y_{d,k}` (independent of z1), the second tau at Tustin's updated z1.
+        ``None`` where that path does not apply (no Numba, springs, nq != nv, a subclass
+        overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
+        law = self.__dict__.get("_sampled_fast", False)
+        if law is not False:
+            return law
+        robot = self.robot
+        kernel = _kernels.torque_exact_compiled
+        if (kernel is None or not robot._plain_config or robot._has_springs
+                or self.form != "integrator" or self.derivative != "exact"
+                or not self._plain_evaluate):
+            self.__dict__["_sampled_fast"] = None
+            return None
+        model, data, idx, zero = robot.model, robot.data, robot._idx, self._zero_n
+        inv = None if robot._identity_order else robot._inv_idx
+        params, gains = self._kparams, self._kgains
+        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
+        gravity = pin.computeGeneralizedGravity
+
+        def law(q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: Any
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            qp, vp = (q, v) if inv is None else (q[inv], v[inv])
+            Mu = crba(model, data, qp)
+            C = coriolis(model, data, qp, vp)
+            g = gravity(model, data, qp)
+            tau, detK, y_k = kernel(Mu, C, g, zero, idx, v, z, params, gains)
+            if memory is not None:
+                z = z + 0.5 * T * (memory + y_k)
+                tau, detK, _ = kernel(Mu, C, g, zero, idx, v, z, params, gains)
+            self._check_det(q, detK)
+            self._last_det = (q.copy(), float(detK))  # for stop_margin
+            return tau, z, y_k
+
+        self.__dict__["_sampled_fast"] = law
+        return law
 
     def dissipation_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> float:
         """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. dotu)."""

@@ -155,7 +155,7 @@ class ClosedLoop:
         return self.sign0 * float(margin) / self.scale0 - self.opts.det_threshold
 
     def norm_event(self, t: float, x: np.ndarray) -> float:
-        return self.opts.max_state_norm - float(np.max(np.abs(x[: 2 * self.n])))
+        return self.opts.max_state_norm - float(np.abs(x[: 2 * self.n]).max())
 
     def events(self) -> list[Any]:
         return [self.stop_event if self.watch else (lambda t, x: 1.0), self.norm_event]

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ..errors import GainError, PidPbcError
 from .closed_loop import ClosedLoop, NonFinite, Stop, finite
@@ -31,18 +32,16 @@ def _ticks(ta: float, tb: float, T: float, grid: np.ndarray) -> list[float]:
     """Tick instants k T in [ta, tb), snapped to ta or to an output time they are meant to
     coincide with (3 * 0.05 = 0.15000000000000002 in floating point)."""
     tol = 1e-9 * T
-
-    def snap(tk: float) -> float:
-        if abs(tk - ta) <= tol:
-            return ta
-        j = int(np.searchsorted(grid, tk))
-        for cand in grid[max(j - 1, 0):j + 1]:
-            if abs(cand - tk) <= tol:
-                return float(cand)
-        return tk
-
-    ticks = [k * T for k in range(math.ceil((ta - tol) / T), math.floor(tb / T) + 1)]
-    return [snap(tk) for tk in ticks if ta - tol <= tk < tb - tol]
+    tk = np.arange(math.ceil((ta - tol) / T), math.floor(tb / T) + 1) * T
+    tk = tk[(ta - tol <= tk) & (tk < tb - tol)]
+    out = tk
+    if grid.size and tk.size:
+        j = np.searchsorted(grid, tk)
+        lo = grid[np.maximum(j - 1, 0)]  # the output times either side, the lower first
+        hi = grid[np.minimum(j, grid.size - 1)]
+        near_hi = (j < grid.size) & (np.abs(hi - tk) <= tol)
+        out = np.where(np.abs(lo - tk) <= tol, lo, np.where(near_hi, hi, tk))
+    return np.where(np.abs(tk - ta) <= tol, ta, out).tolist()
 
 
 class _Ticker:
@@ -54,6 +53,7 @@ class _Ticker:
         self.T = o.period
         self.noise = o.noise_std
         self.rng = None if self.noise is None else np.random.default_rng(o.seed)
+        self.stepper: _FixedStep | None = None  # told the held torque at each tick
 
     def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.loop.n
@@ -67,7 +67,9 @@ class _Ticker:
 
     def update(self, c: Any, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         loop = self.loop
-        update = getattr(c, "sampled_update", None)
+        # the measured (q, v) are fresh finite float64 copies: the unchecked update applies
+        update = getattr(c, "sampled_update_unchecked", None) or getattr(
+            c, "sampled_update", None)
         if update is not None:
             tau, xi, loop.memory = update(q, v, loop.held_xi, self.T, loop.memory)
             return np.asarray(tau, dtype=float), np.asarray(xi, dtype=float).reshape(-1)
@@ -94,6 +96,8 @@ class _Ticker:
         loop.held_xi = xi
         loop.ticks.append(tau)
         loop.held_tau = tau
+        if self.stepper is not None:
+            self.stepper.hold(tau)
 
 
 class _FixedStep:
@@ -116,8 +120,69 @@ class _FixedStep:
         self.events = [loop.norm_event]  # the stop margin is checked at the ticks
         self.budget = np.inf if o.max_steps is None else o.max_steps
         self.max_steps = o.max_steps
+        self.fast: Callable[[np.ndarray, float], np.ndarray] | None = None
+        self._force: np.ndarray | None = None
+        self._last_event: tuple[np.ndarray, list[float]] | None = None
+        self._fast_plain = self._fast_applies()
+
+    def _fast_applies(self) -> bool:
+        loop = self.loop
+        p = loop.plant
+        return (p._direct and p.D is None and p._d_fun is None and loop.n_aux == 0
+                and not loop.opts.record_dissipation and loop.dim == 2 * loop.n)
+
+    def hold(self, tau: np.ndarray) -> None:
+        """The torque held over the next tick: with a constant generalised force over the
+        tick (no damping, no time-varying disturbance) the RK4 step calls ``pin.aba``
+        directly in Pinocchio's joint order, bit for bit the step of the general vector
+        field (the same operations on the same numbers, permuted)."""
+        if not self._fast_plain:
+            return
+        loop, p = self.loop, self.loop.plant
+        gen = np.zeros(loop.n)
+        gen[p.s:] = p.saturate(tau)
+        if p._d_const is not None:
+            gen[p.s:] += p._d_const
+        self._force = gen if p._perm is None else gen[p._perm[0]]
+        if self.fast is None:
+            self.fast = self._make_fast()
+
+    def _make_fast(self) -> Callable[[np.ndarray, float], np.ndarray]:
+        loop, p = self.loop, self.loop.plant
+        n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
+        inv, idx = p._perm if p._perm is not None else (None, None)
+        aba, stepper = pin.aba, self
+
+        def fast(x: np.ndarray, h: float) -> np.ndarray:
+            force = stepper._force
+            q, v = (x[:n], x[n:]) if inv is None else (x[:n][inv], x[n:][inv])
+            hh, h6 = 0.5 * h, h / 6.0
+            # pin.aba returns data.ddq itself: copy before the next call overwrites it
+            a1 = aba(model, data, q, v, force).copy()
+            v2 = v + hh * a1
+            a2 = aba(model, data, q + hh * v, v2, force).copy()
+            v3 = v + hh * a2
+            a3 = aba(model, data, q + hh * v2, v3, force).copy()
+            v4 = v + h * a3
+            a4 = aba(model, data, q + h * v3, v4, force)
+            monitor.nfev += 4
+            qn = q + h6 * (v + 2.0 * (v2 + v3) + v4)
+            vn = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+            return np.concatenate((qn, vn)) if inv is None else np.concatenate((qn[idx],
+                                                                                 vn[idx]))
+
+        return fast
 
     def step(self, t: float, x: np.ndarray, h: float) -> np.ndarray:
+        """One RK4 step of length h from (t, x)."""
+        if self.fast is not None:
+            xb = self.fast(x, h)
+            if finite(xb):
+                return xb
+            # a non-finite step: redo it on the general vector field, which names the cause
+        return self._step(t, x, h)
+
+    def _step(self, t: float, x: np.ndarray, h: float) -> np.ndarray:
         f = self.loop.rhs
         k1 = f(t, x)
         k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
@@ -127,8 +192,11 @@ class _FixedStep:
 
     def _event(self, ta: float, xa: np.ndarray, tb: float, xb: np.ndarray) -> Stop | None:
         stop = None
-        for ev in self.events:
-            ga, gb = ev(ta, xa), ev(tb, xb)
+        last = self._last_event  # the values at the end of the previous step, if it is xa
+        g_a = last[1] if last is not None and last[0] is xa else [ev(ta, xa) for ev in self.events]
+        g_b = [ev(tb, xb) for ev in self.events]
+        self._last_event = (xb, g_b)
+        for ev, ga, gb in zip(self.events, g_a, g_b, strict=True):
             if ga > 0 and gb <= 0:
                 from scipy.optimize import brentq
 
@@ -187,6 +255,7 @@ def run_sampled(loop: ClosedLoop, report: Callable[[float], None] | None
     grid_set = set(grid.tolist())
     ticker = _Ticker(loop)
     stepper = _FixedStep(loop, report)
+    ticker.stepper = stepper
     for seg in range(len(o.controllers)):
         ta, tb = o.bounds[seg], o.bounds[seg + 1]
         if seg > 0:
@@ -196,13 +265,15 @@ def run_sampled(loop: ClosedLoop, report: Callable[[float], None] | None
         tick_set = set(ticks)
         edges = sorted(set([ta] + ticks))
         k0 = 0
+        ends = edges[1:] + [tb]
+        k_ends = np.searchsorted(inner, ends, side="left").tolist()
         for j, te in enumerate(edges):
-            tn = edges[j + 1] if j + 1 < len(edges) else tb
+            tn = ends[j]
             if te in tick_set:
                 ticker.tick(te, x)
             if j == 0 or te in grid_set:
                 loop.record(te, x)
-            k1 = int(np.searchsorted(inner, tn, side="left"))
+            k1 = k_ends[j]
             while k0 < k1 and inner[k0] <= te:
                 k0 += 1
             stop, x = stepper.integrate(te, x, tn, inner[k0:k1])
