@@ -54,6 +54,8 @@ class _Ticker:
         self.noise = o.noise_std
         self.rng = None if self.noise is None else np.random.default_rng(o.seed)
         self.stepper: _FixedStep | None = None  # told the held torque at each tick
+        self._update_of: Any = None  # the controller whose update call is cached
+        self._update: Any = None
 
     def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.loop.n
@@ -67,12 +69,16 @@ class _Ticker:
 
     def update(self, c: Any, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         loop = self.loop
-        # the measured (q, v) are fresh finite float64 copies: the unchecked update applies
-        update = getattr(c, "sampled_update_unchecked", None) or getattr(
-            c, "sampled_update", None)
+        if c is not self._update_of:
+            # the measured (q, v) are fresh finite float64 copies: the unchecked update applies
+            self._update_of = c
+            self._update = getattr(c, "sampled_update_unchecked", None) or getattr(
+                c, "sampled_update", None)
+        update = self._update
         if update is not None:
             tau, xi, loop.memory = update(q, v, loop.held_xi, self.T, loop.memory)
-            return np.asarray(tau, dtype=float), np.asarray(xi, dtype=float).reshape(-1)
+            xi = np.asarray(xi, dtype=float)
+            return np.asarray(tau, dtype=float), (xi if xi.ndim == 1 else xi.reshape(-1))
         xi = loop.held_xi if loop.memory is None else loop.held_xi + self.T * loop.memory
         tau, rate = c.control(q, v, xi)
         loop.memory = np.asarray(rate, dtype=float).reshape(-1)
@@ -87,7 +93,7 @@ class _Ticker:
             raise NonFinite(t, x.copy(), f"the control law ({exc})", "singular_gain") from exc
         except (PidPbcError, np.linalg.LinAlgError) as exc:
             raise NonFinite(t, x.copy(), f"the controller's torque ({exc})") from exc
-        if not np.all(np.isfinite(tau)):
+        if not finite(tau):
             raise NonFinite(t, x.copy(), f"the controller's torque ({fmt(tau)})")
         if loop.watch:  # the law is evaluated, hence can be singular, at the ticks only
             margin = float(loop.ctrl.stop_margin(q, v, xi))
@@ -124,6 +130,8 @@ class _FixedStep:
         self._force: np.ndarray | None = None
         self._last_event: tuple[np.ndarray, list[float]] | None = None
         self._fast_plain = self._fast_applies()
+        self._norm: tuple[np.ndarray, float] | None = None  # (x, max |x|) of the last step
+        self._gen = np.zeros(loop.n)
 
     def _fast_applies(self) -> bool:
         loop = self.loop
@@ -138,16 +146,20 @@ class _FixedStep:
         field (the same operations on the same numbers, permuted)."""
         if not self._fast_plain:
             return
-        loop, p = self.loop, self.loop.plant
-        gen = np.zeros(loop.n)
-        gen[p.s:] = p.saturate(tau)
+        p = self.loop.plant
+        gen = self._gen
+        gen[p.s:] = tau if p.limits is None else p.saturate(tau)
         if p._d_const is not None:
             gen[p.s:] += p._d_const
-        self._force = gen if p._perm is None else gen[p._perm[0]]
+        self._force = gen.copy() if p._perm is None else gen[p._perm[0]]
         if self.fast is None:
             self.fast = self._make_fast()
 
     def _make_fast(self) -> Callable[[np.ndarray, float], np.ndarray]:
+        from .. import _kernels
+
+        if _kernels.torque_exact_compiled is not None:
+            return self._make_fast_compiled()
         loop, p = self.loop, self.loop.plant
         n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
         inv, idx = p._perm if p._perm is not None else (None, None)
@@ -173,6 +185,35 @@ class _FixedStep:
 
         return fast
 
+    def _make_fast_compiled(self) -> Callable[[np.ndarray, float], np.ndarray]:
+        """The same step with its arithmetic in :mod:`pidpbc_pin._kernels_numba`."""
+        from .._kernels_numba import rk4_finish, rk4_gather, rk4_stage
+
+        loop, p = self.loop, self.loop.plant
+        n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
+        inv, idx = p._perm if p._perm is not None else (np.arange(n), np.arange(n))
+        aba, stepper = pin.aba, self
+        q, v, q2, v2, q3, v3, q4, v4 = (np.empty(n) for _ in range(8))
+        a1, a2, a3 = np.empty(n), np.empty(n), np.empty(n)
+
+        def fast(x: np.ndarray, h: float) -> np.ndarray:
+            force = stepper._force
+            rk4_gather(x, inv, q, v)
+            hh = 0.5 * h
+            a1[:] = aba(model, data, q, v, force)
+            rk4_stage(q, v, v, a1, hh, q2, v2)
+            a2[:] = aba(model, data, q2, v2, force)
+            rk4_stage(q, v, v2, a2, hh, q3, v3)
+            a3[:] = aba(model, data, q3, v3, force)
+            rk4_stage(q, v, v3, a3, h, q4, v4)
+            a4 = aba(model, data, q4, v4, force)
+            monitor.nfev += 4
+            out, big = rk4_finish(q, v, v2, v3, v4, a1, a2, a3, a4, h / 6.0, idx)
+            stepper._norm = (out, big)
+            return out
+
+        return fast
+
     def step(self, t: float, x: np.ndarray, h: float) -> np.ndarray:
         """One RK4 step of length h from (t, x)."""
         if self.fast is not None:
@@ -194,7 +235,11 @@ class _FixedStep:
         stop = None
         last = self._last_event  # the values at the end of the previous step, if it is xa
         g_a = last[1] if last is not None and last[0] is xa else [ev(ta, xa) for ev in self.events]
-        g_b = [ev(tb, xb) for ev in self.events]
+        norm = self._norm
+        if norm is not None and norm[0] is xb:  # max |x| came with the compiled step
+            g_b = [self.loop.opts.max_state_norm - norm[1]]
+        else:
+            g_b = [ev(tb, xb) for ev in self.events]
         self._last_event = (xb, g_b)
         for ev, ga, gb in zip(self.events, g_a, g_b, strict=True):
             if ga > 0 and gb <= 0:
