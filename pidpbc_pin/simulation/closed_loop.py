@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ..errors import GainError, PidPbcError
 from .options import Options, fmt
@@ -209,39 +210,70 @@ class ClosedLoop:
 
     def continuous_rhs(self) -> Any:
         """dx/dt of the continuous closed loop as a closure: :meth:`rhs` with the lookups
-        done once (the hot loop of a run)."""
-        n, n2, i_aux, dim = self.n, 2 * self.n, self.i_aux, self.dim
+        done once and no checks on the way (the hot loop of a run).
+
+        Where its result is not finite, or the controller raises, the evaluation is redone
+        by :meth:`rhs`, which names the cause in the monitor: the values, the statuses and
+        the messages are those of :meth:`rhs`.
+        """
+        n, n2, i_aux = self.n, 2 * self.n, self.i_aux
         if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
             return self.rhs
-        monitor, accel, control, loop = self.monitor, self.plant.acceleration, self.control, self
+        monitor, loop, general = self.monitor, self, self.rhs
+        accel = self._pinocchio_acceleration() or self.plant.acceleration
         has_state = self.k > 0
-        law: list[Any] = [None, None]  # (controller, its control call)
+        law: list[Any] = [None, None, 0]  # (controller, its control call, calls made)
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            monitor.nfev += 1
-            if not finite(x):
-                monitor.flag_trial_state(t, x, dim)
-                return np.full(dim, np.nan)
             q, v = x[:n], x[n:n2]
             c = loop.ctrl
-            if c is not law[0]:
-                law[0], law[1] = c, getattr(c, "control_unchecked", None) or c.control
+            if c is not law[0] or law[2] < 2:  # the call a PIDPBC caches after its first use
+                if c is not law[0]:
+                    law[0], law[2] = c, 0
+                law[1] = getattr(c, "control_unchecked", None) or c.control
+                law[2] += 1
             try:
                 tau, xidot = law[1](q, v, x[n2:i_aux])
-                ok = type(tau) is np.ndarray and finite(tau)
             except (PidPbcError, np.linalg.LinAlgError):
-                ok = False
-            if not ok:  # the wrapper flags the reason in the monitor
-                tau, xidot = control(c, t, x, q, v, x[n2:i_aux])
-                if tau is None:
-                    return np.full(dim, np.nan)
+                return general(t, x)
+            if type(tau) is not np.ndarray:
+                tau = np.asarray(tau, dtype=float)
             acc = accel(t, q, v, tau)
             out = np.concatenate((v, acc, xidot)) if has_state else np.concatenate((v, acc))
-            if not finite(acc):
-                monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
+            if not math.isfinite(out.dot(out)):
+                return general(t, x)  # counted there
+            monitor.nfev += 1
             return out
 
         return rhs
+
+    def _pinocchio_acceleration(self) -> Any:
+        """``plant.acceleration`` as a closure over ``pin.aba`` for the plain plant (no
+        damping, disturbance or limits; configuration = coordinates), the force set in
+        Pinocchio's joint order directly; ``None`` otherwise."""
+        p = self.plant
+        if not p._direct or p.D is not None or p.has_disturbance or p.limits is not None:
+            return None
+        model, data, aba = p.robot.model, p.robot.data, pin.aba
+        force = np.zeros(self.n)
+        if p._perm is None:
+            s = p.s
+
+            def acc_plain(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray
+                          ) -> np.ndarray:
+                force[s:] = tau
+                return np.array(aba(model, data, q, v, force))
+
+            return acc_plain
+        inv, idx = p._perm
+        act = idx[p.s:]  # where the actuated coordinates sit in Pinocchio's order
+
+        def acc_permuted(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray
+                         ) -> np.ndarray:
+            force[act] = tau
+            return aba(model, data, q[inv], v[inv], force)[idx]
+
+        return acc_permuted
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
