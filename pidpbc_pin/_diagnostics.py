@@ -38,7 +38,9 @@ def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
     config = robot._configuration
     energy = pin.computePotentialEnergy
     V00 = float(energy(model, data, config(zero)))
-    for k in range(N):
+    if robot._plain_config:
+        _plain_terms(robot, q, Mu, gp, Vu, Va, V00)
+    for k in range(0 if robot._plain_config else N):
         qp = config(q[k])
         Mu[k] = pin.crba(model, data, qp)
         gp[k] = pin.computeGeneralizedGravity(model, data, qp)
@@ -65,6 +67,31 @@ def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
             Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(
                 robot._rest @ (k_a * robot._rest))
     return M, gp, Vu, Va
+
+
+def _plain_terms(robot: Any, q: np.ndarray, Mu: np.ndarray, gp: np.ndarray, Vu: np.ndarray,
+                 Va: np.ndarray | None, V00: float) -> None:
+    """The loop of :func:`_pinocchio_terms` where the configuration is the coordinates
+    (permuted): the configurations of every sample gathered at once."""
+    model, data, s = robot.model, robot.data, robot.s
+    order = robot._inv_idx if not robot._identity_order else slice(None)
+    QP = np.ascontiguousarray(q[:, order])
+    qu = q.copy()
+    qu[:, s:] = 0.0
+    QU = np.ascontiguousarray(qu[:, order])
+    QA = None
+    if Va is not None:
+        qa = q.copy()
+        qa[:, :s] = 0.0
+        QA = np.ascontiguousarray(qa[:, order])
+    crba, gravity, energy = pin.crba, pin.computeGeneralizedGravity, pin.computePotentialEnergy
+    for k in range(len(q)):
+        Mu[k] = crba(model, data, QP[k])
+        gp[k] = gravity(model, data, QP[k])
+        Vu[k] = energy(model, data, QU[k]) - V00
+        if QA is not None:
+            assert Va is not None
+            Va[k] = energy(model, data, QA[k]) - V00
 
 
 def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:

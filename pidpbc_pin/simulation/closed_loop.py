@@ -320,3 +320,15 @@ class ClosedLoop:
         if self.n_aux:
             r.aux.append(x[self.i_aux:self.i_w].copy())
         r.w.append(float(x[self.i_w]) if self.opts.record_dissipation else 0.0)
+
+    def record_block(self, ts: np.ndarray, X: np.ndarray) -> None:
+        """:meth:`record` of k samples at once of the continuous loop: times (k,), states
+        (k, dim) (rows kept as views of X, which belongs to the records from now on)."""
+        r, n2, k = self.records, 2 * self.n, len(ts)
+        r.t.extend(ts.tolist())
+        r.x.extend(X[:, :n2])
+        r.xi.extend(X[:, self.i_xi:self.i_aux])
+        r.seg.extend([self.seg] * k)
+        if self.n_aux:
+            r.aux.extend(X[:, self.i_aux:self.i_w])
+        r.w.extend(X[:, self.i_w].tolist() if self.opts.record_dissipation else [0.0] * k)

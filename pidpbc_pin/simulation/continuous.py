@@ -57,13 +57,13 @@ def integrate(
     opts: dict[str, Any],
     first_step: float | None,
     progress: Callable[[float], None] | None,
-    emit: Callable[[float, np.ndarray], None],
+    emit: Callable[[np.ndarray, np.ndarray], None],
     monitor: Monitor,
 ) -> tuple[Stop | None, float, np.ndarray, float | None]:
     """Integrate x' = fun(t, x) from t0 to t1 with a scipy OdeSolver, sampling at t_out.
 
-    ``t_out`` lies strictly inside (t0, t1); each sample is passed to ``emit(t, x)`` as soon
-    as the step covering it is accepted. Event functions are positive inside the admissible
+    ``t_out`` lies strictly inside (t0, t1); the samples of each accepted step are passed
+    to ``emit(ts, X)`` (times (k,), states (k, dim)) as soon as the step is accepted. Event functions are positive inside the admissible
     region; a sign change (+ to -) between two accepted steps is located by Brent's method
     on the solver's dense output, as ``solve_ivp`` does, and stops the run.
 
@@ -112,10 +112,14 @@ def integrate(
                 if t_stop is None or root < t_stop:
                     t_stop, which = root, i
         t_hi = t_new if t_stop is None else t_stop
-        while k_out < t_out.size and t_out[k_out] <= t_hi:
+        if k_out < t_out.size and t_out[k_out] <= t_hi:
+            # every sample of the step from one call of the dense output (element-wise the
+            # same numbers as one call a sample)
+            k_end = int(np.searchsorted(t_out, t_hi, side="right"))
             sol = solver.dense_output() if sol is None else sol
-            emit(float(t_out[k_out]), np.asarray(sol(t_out[k_out]), dtype=float))
-            k_out += 1
+            ts = t_out[k_out:k_end]
+            emit(ts, np.asarray(sol(ts), dtype=float).T)
+            k_out = k_end
         if t_stop is not None:
             assert sol is not None
             x_stop = np.asarray(sol(t_stop), dtype=float)
@@ -154,7 +158,7 @@ def run_continuous(loop: ClosedLoop, report: Callable[[float], None] | None
         inner = grid[(grid > ta) & (grid < tb)]
         loop.record(ta, x)
         stop, _, x, step = integrate(rhs, ta, x, tb, inner, events, opts, step, report,
-                                     loop.record, loop.monitor)
+                                     loop.record_block, loop.monitor)
         if stop is not None:
             break
         loop.record(tb, x)
