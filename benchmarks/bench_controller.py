@@ -14,7 +14,8 @@ processes on the machine):
    a controller whose torque is zero (the bare Pinocchio dynamics through the same
    simulator and integrator). Aim: <= 2. Reported for the integration alone
    (``Trajectory.wall_time``) and for the whole ``simulate`` call, which also evaluates the
-   recorded signals (tau, u, y_d, K, H_d, U, qdd) at ``--n-out`` samples; the per-evaluation
+   recorded states at ``--n-out`` samples, and the reading of the signals (tau, u, y_d, K,
+   H_d, U, qdd; evaluated on first access, timed apart); the per-evaluation
    ratio of the vector field is printed too, since the two runs take different steps.
 3. **real-time factor**: simulated time over wall time, for both measures of 2.
 
@@ -40,6 +41,7 @@ GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 Q0 = np.array([math.radians(20.0), -0.6])
 SETPOINTS = [(5.0, [-0.3])]
 T_FINAL = 10.0
+SIGNALS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
 
 
 class ZeroTorque(pp.PIDPBC):
@@ -154,9 +156,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     per_cl, per_z = i_cl / tr_cl.nfev, i_z / tr_z.nfev
     print(f"   per vector-field evaluation: ratio {per_cl / per_z:.2f} "
           f"(steps differ: nfev {tr_cl.nfev} vs {tr_z.nfev})")
-    record = w_cl - i_cl
-    print(f"   recording the signals at {args.n_out} samples: {record:.3f} s "
-          f"({record / args.n_out * 1e3:.2f} ms per sample)")
+    # the signals are deferred to their first access: time the reading of them all
+    read = math.inf
+    for _ in range(args.run_repeats):
+        fresh = run(ctrl, 0.0)
+        t0 = time.perf_counter()
+        for name in SIGNALS:
+            getattr(fresh, name)
+        read = min(read, time.perf_counter() - t0)
+    print(f"   recording the states at {args.n_out} samples (whole call - integration): "
+          f"{w_cl - i_cl:.4f} s")
+    print(f"   reading the signals {', '.join(SIGNALS)} at {args.n_out} samples: "
+          f"{read:.4f} s ({read / args.n_out * 1e6:.1f} us per sample); whole call and "
+          f"reading over the integration alone: ratio {(w_cl + read) / i_cl:.2f}")
     print()
     print("3. real-time factor of the closed loop (simulated / wall time)")
     print(f"   integration alone: {T_FINAL / i_cl:.1f}x   whole simulate(): {T_FINAL / w_cl:.1f}x")

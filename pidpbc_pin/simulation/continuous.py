@@ -63,9 +63,10 @@ def integrate(
     """Integrate x' = fun(t, x) from t0 to t1 with a scipy OdeSolver, sampling at t_out.
 
     ``t_out`` lies strictly inside (t0, t1); the samples of each accepted step are passed
-    to ``emit(ts, X)`` (times (k,), states (k, dim)) as soon as the step is accepted. Event functions are positive inside the admissible
-    region; a sign change (+ to -) between two accepted steps is located by Brent's method
-    on the solver's dense output, as ``solve_ivp`` does, and stops the run.
+    to ``emit(ts, X)`` (times (k,), states (k, dim)) as soon as the step is accepted.
+    Event functions are positive inside the admissible region; a sign change (+ to -)
+    between two accepted steps is located by Brent's method on the solver's dense output,
+    as ``solve_ivp`` does, and stops the run.
 
     Returns (stop or None, t reached, x reached, last step size).
     """
