@@ -12,8 +12,10 @@ For each model (default: the Sec. 6.2 inclined cart-pendulum and the cart-pole):
   ``Simulator`` and its RK5 integrator (``runge_kutta5``) at each target accuracy of a sweep.
 - **pidpbc_pin**: ``pp.simulate`` (DOP853) at each (rtol, atol = rtol / 100) of a sweep, of
   (a) the PID-PBC with the paper's gains (k_e = 5, k_a = 50, k_u = -500, K_P = 1, K_I = 2,
-  K_D = 0.1), reported only where it converges from the same q(0), and (b) the same LQR law
-  (Drake's K and u0), so that the two engines integrate the same closed loop.
+  K_D = 0.1), reported only where it converges from the same q(0), and (b) ``pp.LQR`` with
+  the same Q and R (a controller of the engine's protocol; its K and holding torque are
+  checked against Drake's), so that the two engines integrate the same closed loop. Both
+  are timed against Drake's LQR loop.
 
 Every run is scored against a tight-tolerance run of its own engine and controller (RK5 at
 accuracy 1e-12, DOP853 at rtol 1e-12): the achieved error is the largest state difference
@@ -97,8 +99,9 @@ class DrakeLoop:
         plant.get_actuation_input_port().FixValue(ctx, self.u0)
         lqr = LinearQuadraticRegulator(plant, ctx, Q, R,
                                        input_port_index=plant.get_actuation_input_port().get_index())
-        # u = u0 - K (x - x0) in Drake's state order; K is kept in the paper's order too
-        K_drake = np.asarray(lqr.D())
+        # the LQR system's output is u = u0 + D (x - x0), D = -K; K is kept in the paper's
+        # order (u = u0 - K (x - x0)) to compare with pp.LQR's
+        K_drake = -np.asarray(lqr.D())
         self.K = np.hstack([K_drake[:, self.iq], K_drake[:, plant.num_positions() + self.iv]])
         controller = builder.AddSystem(lqr)
         builder.Connect(plant.get_state_output_port(), controller.get_input_port())
@@ -155,35 +158,6 @@ class DrakeLoop:
                    t2 - t1, t2 - t0, c2 - c0)
 
 
-class LQRLaw(pp.PIDPBC):
-    """Drake's LQR law tau = u0 - K (x - x*) through pidpbc_pin's engine (z1 stays put).
-
-    A PIDPBC subclass so that any engine that takes a PIDPBC runs it: it overrides the entry
-    points of both the per-sample ``evaluate``/``torque`` and the controller protocol's
-    ``control``/``stop_margin``. :func:`_pp_run` checks the recorded torque against the law.
-    """
-
-    def set_law(self, K: np.ndarray, u0: np.ndarray) -> LQRLaw:
-        self._lqr_K, self._lqr_u0 = K, u0
-        return self
-
-    def _law(self, q, v) -> np.ndarray:
-        x = np.concatenate([np.asarray(q, float) - self.q_star, np.asarray(v, float)])
-        return self._lqr_u0 - self._lqr_K @ x
-
-    def evaluate(self, q, v, z1, z2=None):
-        return self._law(q, v), np.zeros(self.robot.m), float("nan")
-
-    def torque(self, q, v, z1, z2=None):
-        return self._law(q, v)
-
-    def control(self, q, v, xi):
-        return self._law(q, v), np.zeros(np.size(xi))
-
-    def stop_margin(self, q, v, xi):
-        return 1.0
-
-
 def _pp_run(label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float,
             max_step: float) -> Run:
     t0, c0 = time.perf_counter(), time.process_time()
@@ -192,11 +166,6 @@ def _pp_run(label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float,
     whole, cpu = time.perf_counter() - t0, time.process_time() - c0
     if traj.status != "success":
         raise RuntimeError(f"{label}: status {traj.status}")
-    if isinstance(ctrl, LQRLaw):
-        law = np.array([ctrl._law(q, v) for q, v in zip(traj.q, traj.v, strict=True)])
-        if not np.allclose(traj.tau, law, rtol=1e-9, atol=1e-9):
-            raise SystemExit(f"{label}: the engine did not apply the LQR law (max |tau - law| "
-                             f"= {np.abs(traj.tau - law).max():.3g}); update LQRLaw")
     return Run(label, rtol, np.hstack([traj.q, traj.v]), traj.nfev, traj.wall_time, whole,
                cpu)
 
@@ -259,9 +228,14 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
     print("   Drake's Simulator, RK5 (target accuracy = tol):")
     _print(drake, d_ref)
 
-    lqr = LQRLaw(robot, PAPER_GAINS, np.zeros(n), check_class=False).set_law(loop.K, loop.u0)
-    # the LQR law has no K(q_u) to watch: the engine's det K event is off for it
-    ctrls = [("pp.simulate, LQR", lqr, 0.0)]
+    lqr = pp.LQR(robot, np.zeros(n), Q=Q, R=R)
+    dK = float(np.abs(lqr.K - loop.K).max())
+    print(f"   pp.LQR with the same Q, R: max |K - K_Drake| = {dK:.2e}, max |tau* - u0| = "
+          f"{np.abs(lqr.tau_star - loop.u0).max():.2e} N")
+    if dK > 1e-6 * max(1.0, float(np.abs(loop.K).max())):
+        raise SystemExit(f"{name}: pp.LQR and Drake's LQR differ (max |dK| = {dK:.3g})")
+    # a protocol controller without a stop margin: no det K event to watch
+    ctrls = [("pp.simulate, pp.LQR", lqr, 0.0)]
     pid = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(n))
     try:
         p_ref = _pp_run("pp.simulate, PID-PBC", pid, q0, 1e-9, 1e-3, max_step)
