@@ -1230,7 +1230,7 @@ class PIDPBC:
             return None
         model, data, idx, zero = robot.model, robot.data, robot._idx, self._zero_n
         inv = None if robot._identity_order else robot._inv_idx
-        params, gains = self._kparams, self._kgains
+        params, gains, floor = self._kparams, self._kgains, self._det_floor
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity
 
@@ -1244,7 +1244,8 @@ class PIDPBC:
             if memory is not None:
                 z = z + 0.5 * T * (memory + y_k)
                 tau, detK, _ = kernel(Mu, C, g, zero, idx, v, z, params, gains)
-            self._check_det(q, detK)
+            if not (abs(detK) > floor):  # also catches NaN
+                self._raise_singular(q, detK)
             self._last_det = (q.copy(), float(detK))  # for stop_margin
             return tau, z, y_k
 
