@@ -106,7 +106,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"{'model':20s} {'n':>4s} {'s':>3s} {'m':>4s} {'samples':>7s} "
           f"{'check [ms/sample]':>18s} {'dM/dq alone [ms]':>17s} {'dM share':>8s}")
     for name in args.models:
-        r = measure(name, args.repeats, args.budget)
+        try:
+            r = measure(name, args.repeats, args.budget)
+        except pp.PidPbcError as exc:  # a model the loader's physical checks refuse
+            print(f"{name:20s} not loaded: {str(exc).splitlines()[0][:150]}", flush=True)
+            continue
         rows.append((name, r))
         print(f"{name:20s} {r['n']:4d} {r['s']:3d} {r['m']:4d} {r['samples']:7d} "
               f"{r['check'] * 1e3:18.3f} {r['dM'] * 1e3:17.3f} {r['dM'] / r['check']:8.0%}",
