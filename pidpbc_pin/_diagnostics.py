@@ -40,9 +40,9 @@ def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
     config = robot.configuration_unchecked
     energy = pin.computePotentialEnergy
     V00 = float(energy(model, data, config(zero)))
-    if robot._plain_config:
+    if not robot.has_continuous_joints:
         _plain_terms(robot, q, Mu, gp, Vu, Va, V00)
-    for k in range(0 if robot._plain_config else N):
+    for k in range(N if robot.has_continuous_joints else 0):
         qp = config(q[k])
         Mu[k] = pin.crba(model, data, qp)
         gp[k] = pin.computeGeneralizedGravity(model, data, qp)
@@ -77,7 +77,7 @@ def _plain_terms(robot: Any, q: np.ndarray, Mu: np.ndarray, gp: np.ndarray, Vu: 
     """The loop of :func:`_pinocchio_terms` where the configuration is the coordinates
     (permuted): the configurations of every sample gathered at once."""
     model, data, s = robot.model, robot.data, robot.s
-    order = robot._inv_idx if not robot._identity_order else slice(None)
+    order = slice(None) if robot.tangent_index is None else robot.tangent_index
     QP = np.ascontiguousarray(q[:, order])
     qu = q.copy()
     qu[:, s:] = 0.0

@@ -1,6 +1,5 @@
 """Imports on first use: a module-level ``__getattr__`` (PEP 562), a stand-in for a module
-imported when one of its attributes is first read, and a guard for public names that share
-the name of a submodule.
+imported when one of its attributes is first read.
 
 They keep ``import pidpbc_pin`` cheap: scipy's integrators, yourdfpy (and with it trimesh),
 Numba, matplotlib and meshcat are imported where they are first needed, not by the package.
@@ -9,9 +8,8 @@ Numba, matplotlib and meshcat are imported where they are first needed, not by t
 from __future__ import annotations
 
 import importlib
-import sys
 import types
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 

@@ -1088,13 +1088,13 @@ class PIDPBC:
             return law
         robot = self.robot
         kernel = _kernels.torque_exact_compiled
-        if (kernel is None or not robot._plain_config or robot._has_springs
+        if (kernel is None or robot.has_continuous_joints or robot.has_springs
                 or self.form != "integrator" or self.derivative != "exact"
                 or not self._plain_evaluate):
             self.__dict__["_sampled_fast"] = None
             return None
-        model, data, idx, zero = robot.model, robot.data, robot._idx, self._zero_n
-        inv = None if robot._identity_order else robot._inv_idx
+        model, data, idx, zero = robot.model, robot.data, robot.velocity_index, self._zero_n
+        inv = robot.tangent_index
         params, gains, floor = self._kparams, self._kgains, self._det_floor
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity

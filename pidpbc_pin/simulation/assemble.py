@@ -63,7 +63,7 @@ class _Signals:
             tau = plant.saturate(self.commanded())
             qdd = np.full((self.N, self.loop.n), np.nan)
             ok = np.all(np.isfinite(tau), axis=1)
-            accel = self.loop._pinocchio_acceleration() or plant.acceleration
+            accel = self.loop.pinocchio_acceleration() or plant.acceleration
             for k in np.flatnonzero(ok):
                 qdd[k] = accel(float(self.t[k]), self.q[k], self.v[k], tau[k])
             self._tq = {"tau": tau, "qdd": qdd}

@@ -220,7 +220,7 @@ class ClosedLoop:
         if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
             return self.rhs
         monitor, loop, general = self.monitor, self, self.rhs
-        accel = self._pinocchio_acceleration() or self.plant.acceleration
+        accel = self.pinocchio_acceleration() or self.plant.acceleration
         has_state = self.k > 0
         law: list[Any] = [None, None, 0]  # (controller, its control call, calls made)
 
@@ -247,16 +247,16 @@ class ClosedLoop:
 
         return rhs
 
-    def _pinocchio_acceleration(self) -> Any:
+    def pinocchio_acceleration(self) -> Any:
         """``plant.acceleration`` as a closure over ``pin.aba`` for the plain plant (no
         damping, disturbance or limits; configuration = coordinates), the force set in
         Pinocchio's joint order directly; ``None`` otherwise."""
         p = self.plant
-        if not p._direct or p.D is not None or p.has_disturbance or p.limits is not None:
+        if not p.direct_aba or p.D is not None or p.has_disturbance or p.limits is not None:
             return None
         model, data, aba = p.robot.model, p.robot.data, pin.aba
         force = np.zeros(self.n)
-        if p._perm is None:
+        if p.permutation is None:
             s = p.s
 
             def acc_plain(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray
@@ -265,7 +265,7 @@ class ClosedLoop:
                 return np.array(aba(model, data, q, v, force))
 
             return acc_plain
-        inv, idx = p._perm
+        inv, idx = p.permutation
         act = idx[p.s:]  # where the actuated coordinates sit in Pinocchio's order
 
         def acc_permuted(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray

@@ -251,7 +251,8 @@ class MujocoPlant:
         friction: bool = True,
     ) -> None:
         mujoco = _import_mujoco()
-        self._mj = mujoco
+        #: the mujoco module (imported when the plant is built)
+        self.mj = mujoco
         integrators = {"RK4": mujoco.mjtIntegrator.mjINT_RK4,
                        "Euler": mujoco.mjtIntegrator.mjINT_EULER,
                        "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
@@ -294,12 +295,13 @@ class MujocoPlant:
         if not friction:
             m.dof_frictionloss[:] = 0.0
         self.data = mujoco.MjData(m)
-        self._act = self.dof_index[robot.s:]
+        #: MuJoCo dof indices of the actuated coordinates, in the paper's order
+        self.actuated_dof = self.dof_index[robot.s:]
         self._full = np.zeros((m.nv, m.nv))
         self.reset(np.zeros(robot.n))
 
     def _map_joints(self) -> None:
-        mj, m, robot = self._mj, self.model, self.robot
+        mj, m, robot = self.mj, self.model, self.robot
         qadr, dadr = [], []
         for name in robot.coordinate_names:
             jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
@@ -348,7 +350,7 @@ class MujocoPlant:
         n = self.robot.n
         q = _vector(q, n, "q", self.robot.coordinate_names)
         v = np.zeros(n) if v is None else _vector(v, n, "v", self.robot.coordinate_names)
-        mj, d = self._mj, self.data
+        mj, d = self.mj, self.data
         mj.mj_resetData(self.model, d)
         d.qpos[self.qpos_index] = q
         d.qvel[self.dof_index] = v
@@ -358,7 +360,7 @@ class MujocoPlant:
         """Apply the actuated forces tau (m,) [N] or [N m] as generalised forces."""
         d = self.data
         d.qfrc_applied[:] = 0.0
-        d.qfrc_applied[self._act] = tau
+        d.qfrc_applied[self.actuated_dof] = tau
 
     def step(self, tau: Any, dt: float | None = None) -> None:
         """Advance by dt [s] (default one physics step) with tau (m,) held constant.
@@ -368,7 +370,7 @@ class MujocoPlant:
         tau = _vector(tau, self.robot.m, "tau", self.robot.actuated_joints)
         k = 1 if dt is None else self.steps_for(dt)
         self.set_torque(tau)
-        self._mj.mj_step(self.model, self.data, k)
+        self.mj.mj_step(self.model, self.data, k)
 
     def steps_for(self, dt: float) -> int:
         """Number of physics steps in dt [s]; ConfigurationError unless a whole number."""
@@ -389,12 +391,12 @@ class MujocoPlant:
         d.qvel[self.dof_index] = (np.zeros(n) if v is None
                                   else _vector(v, n, "v", self.robot.coordinate_names))
         self.set_torque(np.zeros(self.robot.m) if tau is None else tau)
-        self._mj.mj_forward(self.model, d)
+        self.mj.mj_forward(self.model, d)
 
     def mass_matrix(self, q: Any) -> np.ndarray:
         """MuJoCo's M(q) (n, n) in the paper's order (``mj_fullM``); changes ``data``."""
         self._at(q, None)
-        self._mj.mj_fullM(self.model, self.data, self._full)
+        self.mj.mj_fullM(self.model, self.data, self._full)
         idx = self.dof_index
         return self._full[np.ix_(idx, idx)].copy()
 
@@ -457,8 +459,8 @@ class _MujocoRun:
         self.i = 0  # physics steps taken
         self.qdd: list[np.ndarray] = []
         p = loop.plant  # the engine's Plant: saturation and disturbance
-        self.d_fun = p._d_fun
-        self.d_const = p._d_const
+        self.d_fun = p.disturbance_function
+        self.d_const = p.disturbance_constant
         self.applied = np.zeros(loop.m)
 
     def index(self, t: float) -> int:
@@ -476,20 +478,20 @@ class _MujocoRun:
         loop, plant = self.loop, self.plant
         tau = loop.plant.saturate(loop.held_tau)
         self.applied = tau if self.d_const is None else tau + self.d_const
-        plant.data.qfrc_applied[plant._act] = self.applied
+        plant.data.qfrc_applied[plant.actuated_dof] = self.applied
 
     def advance(self, t: float, x: np.ndarray) -> None:
         """Step MuJoCo to time t, read the state into x, stop the run if it must."""
         k = self.index(t) - self.i
         plant = self.plant
-        mj, m, d = plant._mj, plant.model, plant.data
+        mj, m, d = plant.mj, plant.model, plant.data
         if k > 0:
             if self.d_fun is None:
                 mj.mj_step(m, d, k)
             else:  # d(t) held over each physics step at its midpoint value
                 for j in range(k):
                     extra = np.asarray(self.d_fun((self.i + j + 0.5) * self.h), dtype=float)
-                    d.qfrc_applied[plant._act] = self.applied + extra
+                    d.qfrc_applied[plant.actuated_dof] = self.applied + extra
                     mj.mj_step(m, d)
             self.i += k
         n = self.loop.n
@@ -513,7 +515,7 @@ class _MujocoRun:
 
     def record(self, t: float, x: np.ndarray) -> None:
         plant = self.plant
-        plant._mj.mj_forward(plant.model, plant.data)  # qacc under the applied force
+        plant.mj.mj_forward(plant.model, plant.data)  # qacc under the applied force
         self.loop.record(t, x)
         self.qdd.append(plant.data.qacc[plant.dof_index].copy())
 
@@ -624,7 +626,7 @@ def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: 
         traj.__dict__["_deferred"] = evaluate
     traj.engine = "mujoco"
     model = run.plant.model
-    stages = 4 if model.opt.integrator == run.plant._mj.mjtIntegrator.mjINT_RK4 else 1
+    stages = 4 if model.opt.integrator == run.plant.mj.mjtIntegrator.mjINT_RK4 else 1
     traj.nfev = stages * run.i
     return traj
 

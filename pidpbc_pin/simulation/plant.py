@@ -177,25 +177,26 @@ class Plant:
         self.n, self.s, self.m = robot.n, robot.s, robot.m
         D = np.asarray(robot.damping_coefficients, dtype=float) if damping else None
         self.D = D if D is not None and np.any(D != 0.0) else None
-        self._d_const = None if disturbance is None or callable(disturbance) else disturbance
-        self._d_fun: Callable[[float], Any] | None = disturbance if callable(disturbance) else None
+        fun = callable(disturbance)
+        self.disturbance_constant = None if disturbance is None or fun else disturbance
+        self.disturbance_function: Callable[[float], Any] | None = disturbance if fun else None
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
         self._fd = robot.generalized_forward_dynamics
         # direct pin.aba on the permuted vectors when the configuration is the coordinates
-        self._direct = not robot.has_continuous_joints and not robot.has_springs
+        self.direct_aba = not robot.has_continuous_joints and not robot.has_springs
         inv = robot.tangent_index
-        self._perm = None if inv is None else (inv, robot.velocity_index)
+        self.permutation = None if inv is None else (inv, robot.velocity_index)
 
     @property
     def has_disturbance(self) -> bool:
-        return self._d_const is not None or self._d_fun is not None
+        return self.disturbance_constant is not None or self.disturbance_function is not None
 
     def disturbance(self, t: float) -> np.ndarray | None:
         """d(t) (m,) [N] or [N m], or None."""
-        if self._d_fun is not None:
-            return np.asarray(self._d_fun(t), dtype=float).reshape(self.m)
-        return self._d_const
+        if self.disturbance_function is not None:
+            return np.asarray(self.disturbance_function(t), dtype=float).reshape(self.m)
+        return self.disturbance_constant
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """The applied force: tau clipped to [-limit, limit] (tau itself without limits)."""
@@ -206,15 +207,15 @@ class Plant:
         """qdd (n,) under the applied actuated force ``tau`` (already saturated)."""
         gen = self._gen
         gen[self.s:] = tau
-        if self._d_const is not None:
-            gen[self.s:] += self._d_const
-        elif self._d_fun is not None:
+        if self.disturbance_constant is not None:
+            gen[self.s:] += self.disturbance_constant
+        elif self.disturbance_function is not None:
             gen[self.s:] += self.disturbance(t)
         force = gen if self.D is None else gen - self.D * v
-        if not self._direct:
+        if not self.direct_aba:
             return self._fd(q, v, force)
         r = self.robot
-        if self._perm is None:
+        if self.permutation is None:
             return np.array(pin.aba(r.model, r.data, q, v, force))
-        inv, idx = self._perm
+        inv, idx = self.permutation
         return pin.aba(r.model, r.data, q[inv], v[inv], force[inv])[idx]

@@ -136,7 +136,7 @@ class _FixedStep:
     def _fast_applies(self) -> bool:
         loop = self.loop
         p = loop.plant
-        return (p._direct and p.D is None and p._d_fun is None and loop.n_aux == 0
+        return (p.direct_aba and p.D is None and p.disturbance_function is None and loop.n_aux == 0
                 and not loop.opts.record_dissipation and loop.dim == 2 * loop.n)
 
     def hold(self, tau: np.ndarray) -> None:
@@ -149,9 +149,9 @@ class _FixedStep:
         p = self.loop.plant
         gen = self._gen
         gen[p.s:] = tau if p.limits is None else p.saturate(tau)
-        if p._d_const is not None:
-            gen[p.s:] += p._d_const
-        self._force = gen.copy() if p._perm is None else gen[p._perm[0]]
+        if p.disturbance_constant is not None:
+            gen[p.s:] += p.disturbance_constant
+        self._force = gen.copy() if p.permutation is None else gen[p.permutation[0]]
         if self.fast is None:
             self.fast = self._make_fast()
 
@@ -162,7 +162,7 @@ class _FixedStep:
             return self._make_fast_compiled()
         loop, p = self.loop, self.loop.plant
         n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
-        inv, idx = p._perm if p._perm is not None else (None, None)
+        inv, idx = p.permutation if p.permutation is not None else (None, None)
         aba, stepper = pin.aba, self
 
         def fast(x: np.ndarray, h: float) -> np.ndarray:
@@ -191,7 +191,7 @@ class _FixedStep:
 
         loop, p = self.loop, self.loop.plant
         n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
-        inv, idx = p._perm if p._perm is not None else (np.arange(n), np.arange(n))
+        inv, idx = p.permutation if p.permutation is not None else (np.arange(n), np.arange(n))
         aba, stepper = pin.aba, self
         q, v, q2, v2, q3, v3, q4, v4 = (np.empty(n) for _ in range(8))
         a1, a2, a3 = np.empty(n), np.empty(n), np.empty(n)
