@@ -7,6 +7,8 @@ Its public names are re-exported by :mod:`pidpbc_pin` (``pp.linearize``, ``pp.LQ
 from __future__ import annotations
 
 from .actuations import ActuationChoice, ActuationTable, find_actuations
+from .basin import BasinMap, basin_map
+from .compare import Comparison, Scenarios, compare
 
 # Imported eagerly: the submodule ``linearize`` shares its name with the function it exports,
 # and this binding must win over the one the import system makes for the submodule.
@@ -18,14 +20,19 @@ from .tuning import NominalRun, TuningResult, nominal_run, tune_gains
 __all__ = [
     "ActuationChoice",
     "ActuationTable",
+    "BasinMap",
+    "Comparison",
     "ControlUnavailable",
     "LQR",
     "Linearization",
     "NominalRun",
     "RegionEstimate",
+    "Scenarios",
     "TuningResult",
     "UnstabilisableError",
+    "basin_map",
     "bryson_weights",
+    "compare",
     "find_actuations",
     "linearize",
     "nominal_run",

@@ -11,6 +11,7 @@ from __future__ import annotations
 from .._lazy import lazy_getattr
 
 _LAZY = {
+    "plot_basin": "plots",
     "plot_input": "plots",
     "plot_lyapunov": "plots",
     "plot_positions": "plots",

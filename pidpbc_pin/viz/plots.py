@@ -36,6 +36,7 @@ import numpy as np
 from ..errors import ConfigurationError
 
 __all__ = [
+    "plot_basin",
     "plot_input",
     "plot_lyapunov",
     "plot_positions",
@@ -805,3 +806,169 @@ def _check_dpi(dpi: Any) -> float:
     if not 1 <= dpi <= 10_000:  # also refuses NaN
         raise ConfigurationError(f"dpi must be in [1, 10000], got {dpi!r}")
     return float(dpi)
+
+
+# --------------------------------------------------------------------------- basin maps
+_BASIN_STYLE = {"converged": ("o", "tab:green"), "diverged": ("x", "tab:red"),
+                "stopped": ("s", "tab:orange")}
+_OTHER_COLOURS = ("tab:blue", "tab:purple", "tab:brown", "tab:gray")
+
+
+def _check_basin(basin: Any, what: str) -> None:
+    from ..analysis.basin import BasinMap
+
+    if not isinstance(basin, BasinMap):
+        raise ConfigurationError(
+            f"{what} must be a BasinMap (from pp.basin_map), got {type(basin).__name__} "
+            f"{basin!r:.60}"
+        )
+    if not basin.axes:
+        raise ConfigurationError(
+            f"{what} was made from an explicit array of states; plot_basin draws maps over a "
+            "grid {joint: values} of one or two coordinates"
+        )
+
+
+def _region_slice(region: Any, basin: Any, resolution: int) -> tuple[list[np.ndarray], Any]:
+    """The at-rest slice of a RegionEstimate over the span of the map's axes (the other
+    coordinates at q*): the axis values and the membership (bool array)."""
+    names = list(basin.coordinate_names)
+    idx = [names.index(a) for a in basin.axes]
+    spans = [np.linspace(v.min(), v.max(), resolution) for v in basin.values]
+    mesh = np.meshgrid(*spans, indexing="ij")
+    inside = np.zeros(mesh[0].shape, dtype=bool)
+    q = np.array(basin.q_star, dtype=float)
+    for k in np.ndindex(inside.shape):
+        for i, m in zip(idx, mesh, strict=True):
+            q[i] = m[k]
+        inside[k] = region.contains(q, np.zeros_like(q))
+    return spans, inside
+
+
+def _draw_basin_2d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str],
+                   region: Any, resolution: int) -> None:
+    X, Y = basin.values
+    grid = basin.grid()
+    xx, yy = np.meshgrid(X, Y, indexing="ij")
+    from ..analysis.basin import BASIN_OUTCOMES
+
+    for k, name in enumerate(BASIN_OUTCOMES):
+        sel = grid == k
+        if np.any(sel):
+            marker, colour = _BASIN_STYLE[name]
+            ax.scatter(xx[sel], yy[sel], marker=marker, c=colour, s=22,
+                       label=f"{labels[0]}: {name} ({int(sel.sum())})")
+    for j, other in enumerate(others):
+        colour = _OTHER_COLOURS[j % len(_OTHER_COLOURS)]
+        ox, oy = np.meshgrid(*other.values, indexing="ij")
+        z = other.converged.reshape(other.shape).astype(float)
+        if 0.0 < z.mean() < 1.0:
+            ax.contour(ox, oy, z, levels=[0.5], colors=[colour], linewidths=2.0)
+        ax.plot([], [], color=colour, lw=2.0,
+                label=f"{labels[j + 1]}: converged boundary ({other.fraction:.0%})")
+    if region is not None:
+        spans, inside = _region_slice(region, basin, resolution)
+        rx, ry = np.meshgrid(*spans, indexing="ij")
+        if inside.any():
+            ax.contourf(rx, ry, inside.astype(float), levels=[0.5, 1.5], colors=["k"],
+                        alpha=0.15)
+            ax.contour(rx, ry, inside.astype(float), levels=[0.5], colors=["k"],
+                       linestyles="--")
+        ax.plot([], [], "k--", label=f"certified region at rest ({inside.mean():.0%})")
+    ax.set_xlabel(basin.axes[0])
+    ax.set_ylabel(basin.axes[1])
+
+
+def _draw_basin_1d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str],
+                   region: Any, resolution: int) -> None:
+    from ..analysis.basin import BASIN_OUTCOMES
+
+    maps = [basin, *others]
+    for row, bm in enumerate(maps):
+        x = bm.values[0]
+        grid = bm.grid()
+        for k, name in enumerate(BASIN_OUTCOMES):
+            sel = grid == k
+            if np.any(sel):
+                marker, colour = _BASIN_STYLE[name]
+                ax.scatter(x[sel], np.full(int(sel.sum()), row), marker=marker, c=colour,
+                           s=22, label=name if row == 0 else None)
+    if region is not None:
+        spans, inside = _region_slice(region, basin, resolution)
+        x = spans[0]
+        ax.fill_between(x, -0.4, len(maps) - 0.6, where=inside, color="k", alpha=0.12,
+                        label=f"certified region at rest ({inside.mean():.0%})")
+    ax.set_yticks(range(len(maps)), labels)
+    ax.set_ylim(-0.6, len(maps) - 0.4)
+    ax.set_xlabel(basin.axes[0])
+
+
+def plot_basin(
+    basin: Any,
+    region: Any = None,
+    others: Sequence[Any] = (),
+    labels: Sequence[str] | None = None,
+    ax: Any = None,
+    resolution: int = 41,
+) -> Any:
+    """Draw a :class:`~pidpbc_pin.analysis.basin.BasinMap`, with a certified region and
+    other controllers' maps on the same axes.
+
+    Over a 2-D grid each initial state is a marker (green o converged, red x diverged,
+    orange square stopped); each map of ``others`` is drawn as the boundary (contour) of its
+    converged points; ``region`` (a :class:`~pidpbc_pin.RegionEstimate`) as its slice at
+    rest (v = 0, the coordinates off the grid at q*), shaded inside a dashed line, evaluated
+    by ``region.contains`` on a ``resolution`` x ``resolution`` grid spanning the map. Over
+    a 1-D grid every map is one row of markers and the region a shaded band.
+
+    Args:
+        basin: the map (over a grid ``{joint: values}`` of one or two coordinates).
+        region: a RegionEstimate of the same robot, or ``None``.
+        others: further maps over the same coordinates (e.g. the LQR's).
+        labels: legend names of ``basin`` and each of ``others``.
+        ax: matplotlib axes to draw on; default a new Figure.
+        resolution: points per axis of the region's slice, 2 to 400.
+
+    Returns:
+        The Figure.
+
+    Raises:
+        ConfigurationError: not a BasinMap, maps over other coordinates, a bad region,
+            labels or resolution.
+    """
+    _check_basin(basin, "basin")
+    others = list(others) if isinstance(others, (list, tuple)) else others
+    if not isinstance(others, list):
+        raise ConfigurationError(f"others must be a list of BasinMap, got {others!r:.60}")
+    for i, other in enumerate(others):
+        _check_basin(other, f"others[{i}]")
+        if other.axes != basin.axes:
+            raise ConfigurationError(
+                f"others[{i}] maps {other.axes}; expected the same coordinates {basin.axes}"
+            )
+    if region is not None and not callable(getattr(region, "contains", None)):
+        raise ConfigurationError(f"region must be a RegionEstimate, got {region!r:.60}")
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or not (
+        2 <= resolution <= 400
+    ):
+        raise ConfigurationError(f"resolution must be an integer in [2, 400], got {resolution!r}")
+    names = [basin.controller] + [o.controller for o in others]
+    if labels is not None:
+        if isinstance(labels, str) or len(labels) != len(names) or not all(
+            isinstance(x, str) for x in labels
+        ):
+            raise ConfigurationError(
+                f"labels must be {len(names)} strings (basin, then each of others), got "
+                f"{labels!r:.80}"
+            )
+        names = list(labels)
+    fig = None
+    if ax is None:
+        fig = _figure(6.4, 4.8 if len(basin.axes) == 2 else 1.8 + 0.5 * len(names))
+        ax = fig.add_subplot()
+    draw = _draw_basin_2d if len(basin.axes) == 2 else _draw_basin_1d
+    draw(ax, basin, others, names, region, int(resolution))
+    ax.set_title(f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}",
+                 fontsize="medium")
+    ax.legend(fontsize="small", loc="best")
+    return fig if fig is not None else ax.figure

@@ -1,0 +1,395 @@
+"""Simulated basins of attraction: a grid of initial conditions run through the closed loop.
+
+:func:`basin_map` runs every initial state of a grid through :func:`~pidpbc_pin.simulate_many`
+and sorts the runs into three outcomes, with a stated criterion:
+
+* ``"converged"``: the run reached ``t_final`` and
+  :math:`\\|q(t_{final}) - q^\\star\\|_\\infty \\le` ``tolerance`` [rad]/[m];
+* ``"diverged"``: the run did not converge: the state blew up (status ``"diverged"`` or
+  ``"nan"``), or it reached ``t_final`` farther than ``tolerance`` from q* (it went to
+  another equilibrium, or is still moving);
+* ``"stopped"``: a stop event ended it before ``t_final``: the control law became singular
+  (``"singular_gain"``, A5 fails along the motion), the integrator failed, or the run raised
+  (``"error"``: e.g. a law already singular at the start).
+
+This is the *simulated* basin, evidence on finitely many runs of finite length; the
+*certified* region of :func:`~pidpbc_pin.region_of_attraction` is a sub-level set of a
+Lyapunov function, and every one of its states should be ``"converged"`` on a map
+(:meth:`BasinMap.plot` draws both, and another controller's map, on one figure).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..errors import ActuationError, ConfigurationError
+
+__all__ = ["BASIN_OUTCOMES", "MAX_GRID_POINTS", "BasinMap", "basin_map"]
+
+#: The outcomes of a map's points, in this order.
+BASIN_OUTCOMES = ("converged", "diverged", "stopped")
+#: Largest number of initial states of one map (checked before anything runs).
+MAX_GRID_POINTS = 100_000
+#: Default convergence tolerance on max |q(t_final) - q*| [rad]/[m].
+BASIN_TOLERANCE = 1e-3
+_SYMBOL = {"converged": "o", "diverged": "x", "stopped": "s"}
+_BLOWUP = ("diverged", "nan")
+_STOPPED = ("singular_gain", "integration_failed", "error")
+
+
+def _outcome(status: str, error: float, tolerance: float) -> str:
+    if status == "success":
+        return "converged" if error <= tolerance else "diverged"
+    if status in _BLOWUP:
+        return "diverged"
+    return "stopped"
+
+
+def _as_matrix(x: Any, what: str, cols: int | None = None) -> np.ndarray:
+    try:
+        arr = np.array(x, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.80}") from exc
+    if arr.ndim != 2 or (cols is not None and arr.shape[1] != cols):
+        want = f"(N, {cols})" if cols is not None else "(N, n)"
+        raise ConfigurationError(f"{what} has shape {arr.shape}; expected {want}")
+    return arr
+
+
+# ---------------------------------------------------------------------------- result
+@dataclass(frozen=True, repr=False, eq=False)
+class BasinMap:
+    """Result of :func:`basin_map`: the outcome of every initial state of a grid.
+
+    Attributes:
+        controller: description of the controller.
+        q_star: its equilibrium (n,).
+        q0, v0: the initial states (N, n) [rad]/[m], [rad/s]/[m/s].
+        outcome: (N,) tuple of :data:`BASIN_OUTCOMES`.
+        status: (N,) tuple of the simulations' statuses (``BatchResult.status``).
+        error: (N,) :math:`\\|q(t_{final}) - q^\\star\\|_\\infty` (NaN for a run that raised).
+        t_final: duration of each run [s]; tolerance: the convergence tolerance [rad]/[m].
+        axes: the coordinates the grid varies (1 or 2 names), ``()`` for an explicit array.
+        values: the grid values along each axis (same order as ``axes``).
+        coordinate_names: the coordinate order.
+        elapsed: wall-clock time of the batch [s].
+    """
+
+    controller: str
+    q_star: np.ndarray
+    q0: np.ndarray
+    v0: np.ndarray
+    outcome: tuple[str, ...]
+    status: tuple[str, ...]
+    error: np.ndarray
+    t_final: float
+    tolerance: float
+    axes: tuple[str, ...] = ()
+    values: tuple[np.ndarray, ...] = ()
+    coordinate_names: tuple[str, ...] = ()
+    elapsed: float = float("nan")
+    messages: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.controller, str):
+            raise ConfigurationError(
+                f"BasinMap.controller must be a str (BasinMap is made by pp.basin_map), got "
+                f"{self.controller!r:.60}"
+            )
+        q0 = _as_matrix(self.q0, "BasinMap.q0")
+        N, n = q0.shape
+        v0 = _as_matrix(self.v0, "BasinMap.v0", n)
+        if v0.shape[0] != N:
+            raise ConfigurationError(f"BasinMap.v0 has {v0.shape[0]} rows; expected {N}")
+        for name in ("outcome", "status"):
+            val = getattr(self, name)
+            if not isinstance(val, (tuple, list)) or len(val) != N or not all(
+                isinstance(x, str) for x in val
+            ):
+                raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {val!r:.60}")
+        bad = [x for x in self.outcome if x not in BASIN_OUTCOMES]
+        if bad:
+            raise ConfigurationError(
+                f"BasinMap.outcome has {bad[0]!r}; accepted: {', '.join(BASIN_OUTCOMES)}"
+            )
+        err = np.array(_as_matrix([self.error], "BasinMap.error")[0])
+        qs = np.array(_as_matrix([self.q_star], "BasinMap.q_star", n)[0])
+        for name, val in (("t_final", self.t_final), ("tolerance", self.tolerance)):
+            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating)) or not (
+                math.isfinite(float(val)) and float(val) > 0
+            ):
+                raise ConfigurationError(f"BasinMap.{name} must be a number > 0, got {val!r}")
+        if err.shape != (N,):
+            raise ConfigurationError(f"BasinMap.error has {err.size} entries; expected {N}")
+        for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
+            arr.setflags(write=False)
+            object.__setattr__(self, key, arr)
+        object.__setattr__(self, "outcome", tuple(self.outcome))
+        object.__setattr__(self, "status", tuple(self.status))
+
+    # ------------------------------------------------------------------ queries
+    def __len__(self) -> int:
+        return len(self.outcome)
+
+    @property
+    def converged(self) -> np.ndarray:
+        """Boolean mask (N,) of the converged points."""
+        return np.array([o == "converged" for o in self.outcome], dtype=bool)
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of the points that converged."""
+        return float(np.mean(self.converged)) if len(self) else float("nan")
+
+    def counts(self) -> dict[str, int]:
+        """Number of points of each outcome (every outcome listed, zeros included)."""
+        return {o: self.outcome.count(o) for o in BASIN_OUTCOMES}
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        """Shape of the grid, (len(values[0]),) or (len(values[0]), len(values[1])); (N,)
+        for an explicit array."""
+        return tuple(len(v) for v in self.values) if self.axes else (len(self),)
+
+    def grid(self, what: str = "outcome") -> np.ndarray:
+        """``outcome`` (as indices into :data:`BASIN_OUTCOMES`) or ``error`` reshaped to
+        :attr:`shape`; axis k runs over ``values[k]``."""
+        if what == "outcome":
+            data = np.array([BASIN_OUTCOMES.index(o) for o in self.outcome])
+        elif what == "error":
+            data = np.asarray(self.error)
+        else:
+            raise ConfigurationError(f"grid(what) takes 'outcome' or 'error', got {what!r}")
+        return data.reshape(self.shape)
+
+    # ------------------------------------------------------------------ export
+    def to_pandas(self) -> Any:
+        """A ``pandas.DataFrame``, one row per point: ``q0[joint]``, ``v0[joint]``,
+        ``outcome``, ``status``, ``error``."""
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError("BasinMap.to_pandas() needs pandas: pip install pandas") from exc
+        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
+        cols: dict[str, Any] = {}
+        for key, arr in (("q0", self.q0), ("v0", self.v0)):
+            for j, lab in enumerate(names):
+                cols[f"{key}[{lab}]"] = arr[:, j]
+        cols["outcome"] = list(self.outcome)
+        cols["status"] = list(self.status)
+        cols["error"] = self.error
+        return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="point"))
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable summary (without the points)."""
+        return {"controller": self.controller, "points": len(self), "shape": list(self.shape),
+                "axes": list(self.axes), "counts": self.counts(),
+                "fraction": self.fraction, "t_final": float(self.t_final),
+                "tolerance": float(self.tolerance)}
+
+    # ------------------------------------------------------------------ display
+    def criterion(self) -> str:
+        """The convergence criterion in words."""
+        return (f"converged: reached t_final = {self.t_final:g} s with max |q - q*| <= "
+                f"{self.tolerance:g} [rad]/[m]")
+
+    def _char_map(self) -> list[str]:
+        if not self.axes or max(self.shape) > 60:
+            return []
+        sym = np.vectorize(lambda k: _SYMBOL[BASIN_OUTCOMES[k]])(self.grid())
+        if len(self.axes) == 1:
+            return [f"  {self.axes[0]}: " + "".join(sym)]
+        rows = [f"  rows {self.axes[1]} (top: {self.values[1][-1]:.3g}), columns "
+                f"{self.axes[0]} ({self.values[0][0]:.3g} .. {self.values[0][-1]:.3g}):"]
+        rows += ["    " + "".join(sym[:, j]) for j in range(self.shape[1] - 1, -1, -1)]
+        return rows
+
+    def _lines(self) -> list[str]:
+        c = self.counts()
+        over = (" x ".join(f"{a} ({len(v)})" for a, v in zip(self.axes, self.values,
+                                                             strict=True))
+                if self.axes else "an explicit array of initial states")
+        lines = [f"Basin map of {self.controller}",
+                 f"  {len(self)} initial states over {over}",
+                 f"  converged {c['converged']}, diverged {c['diverged']}, stopped "
+                 f"{c['stopped']}: {self.fraction:.1%} converged",
+                 f"  {self.criterion()}"]
+        return lines + self._char_map()
+
+    def __str__(self) -> str:
+        return "\n".join(self._lines())
+
+    def __repr__(self) -> str:
+        return (f"BasinMap({self.controller}, points={len(self)}, "
+                f"fraction={self.fraction:.3g})")
+
+    def _repr_html_(self) -> str:
+        lines = self._lines()
+        items = "".join(f"<li>{html.escape(x.strip())}</li>" for x in lines[1:4])
+        pre = "\n".join(lines[4:])
+        grid = f"<pre>{html.escape(pre)}</pre>" if pre else ""
+        return (f"<div class='pidpbc-basin'><p>{html.escape(lines[0])}</p><ul>{items}</ul>"
+                f"{grid}</div>")
+
+    def plot(self, region: Any = None, others: Sequence[Any] = (), labels: Any = None,
+             ax: Any = None, resolution: int = 41) -> Any:
+        """The map drawn with matplotlib (see :func:`pidpbc_pin.viz.plots.plot_basin`)."""
+        from ..viz.plots import plot_basin
+
+        return plot_basin(self, region=region, others=others, labels=labels, ax=ax,
+                          resolution=resolution)
+
+
+# ---------------------------------------------------------------------------- the grid
+def _axis_values(name: str, values: Any) -> np.ndarray:
+    if isinstance(values, (str, bytes, Mapping)):
+        raise ConfigurationError(f"grid[{name!r}] must be a sequence of numbers, got {values!r}")
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(
+            f"grid[{name!r}] must be a sequence of numbers [rad]/[m], got {values!r:.80}"
+        ) from exc
+    if arr.ndim != 1 or arr.size < 1:
+        raise ConfigurationError(
+            f"grid[{name!r}] must be a 1-D sequence of numbers, got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ConfigurationError(f"grid[{name!r}] has non-finite values")
+    return arr
+
+
+def grid_states(ctrl: Any, grid: Any) -> tuple[np.ndarray, tuple[str, ...],
+                                               tuple[np.ndarray, ...]]:
+    """The initial configurations (N, n) of a grid, its axes and values.
+
+    ``grid`` is a dict ``{joint: values}`` over one or two coordinates (the others at q*;
+    with two, the first axis varies slowest: point k is ``(values0[k // n1], values1[k %
+    n1])``), or an explicit (N, n) array of configurations.
+    """
+    robot = ctrl.robot
+    names = tuple(robot.coordinate_names)
+    q_star = np.asarray(ctrl.q_star, dtype=float)
+    if isinstance(grid, Mapping):
+        if not 1 <= len(grid) <= 2:
+            raise ConfigurationError(
+                f"grid must name one or two coordinates, got {len(grid)}: {list(grid)!r:.80}"
+            )
+        axes, values = [], []
+        for key, vals in grid.items():
+            if not isinstance(key, str) or key not in names:
+                raise ActuationError(f"grid names unknown coordinate {key!r:.40}", names)
+            axes.append(key)
+            values.append(_axis_values(key, vals))
+        if len(axes) == 2 and axes[0] == axes[1]:  # pragma: no cover - dict keys are unique
+            raise ConfigurationError("grid names the same coordinate twice")
+        count = math.prod(len(v) for v in values)
+        if count > MAX_GRID_POINTS:
+            raise ConfigurationError(
+                f"grid has {count} points; at most {MAX_GRID_POINTS} are allowed"
+            )
+        mesh = np.meshgrid(*values, indexing="ij")
+        q0 = np.tile(q_star, (count, 1))
+        for key, m in zip(axes, mesh, strict=True):
+            q0[:, names.index(key)] = m.reshape(-1)
+        return q0, tuple(axes), tuple(values)
+    if isinstance(grid, (str, bytes)) or grid is None or np.isscalar(grid):
+        raise ConfigurationError(
+            f"grid must be a dict {{joint: values}} over one or two of {names} or an (N, "
+            f"{robot.n}) array of configurations, got {grid!r:.80}"
+        )
+    q0 = _as_matrix(grid, "grid", robot.n)
+    if not 1 <= q0.shape[0] <= MAX_GRID_POINTS:
+        raise ConfigurationError(
+            f"grid has {q0.shape[0]} configurations; expected 1 to {MAX_GRID_POINTS}"
+        )
+    if not np.all(np.isfinite(q0)):
+        raise ConfigurationError("grid has non-finite entries")
+    return q0, (), ()
+
+
+def _check_positive(name: str, value: Any, unit: str) -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise ConfigurationError(f"{name} must be a number > 0 {unit}, got {value!r:.60}")
+    try:
+        val = float(value)
+    except OverflowError as exc:
+        raise ConfigurationError(f"{name} must be a finite number {unit}, got a huge int") from exc
+    if not (math.isfinite(val) and val > 0):
+        raise ConfigurationError(f"{name} must be finite and > 0 {unit}, got {value!r}")
+    return val
+
+
+# ---------------------------------------------------------------------------- entry point
+def basin_map(
+    ctrl: Any,
+    grid: Any,
+    t_final: float = 10.0,
+    *,
+    tolerance: float = BASIN_TOLERANCE,
+    v0: Any = None,
+    n_jobs: int = -1,
+    backend: Any = None,
+    **kwargs: Any,
+) -> BasinMap:
+    """Simulated basin of attraction of a controller on a grid of initial states.
+
+    Every initial state of ``grid`` (from rest unless ``v0`` is given) is run for ``t_final``
+    seconds by :func:`~pidpbc_pin.simulate_many` and classified (module docstring):
+    converged when the run reached ``t_final`` with
+    :math:`\\|q(t_{final}) - q^\\star\\|_\\infty \\le` ``tolerance``, diverged when it blew up
+    or ended farther, stopped when a stop event (a singular control law, A5 failing along
+    the motion; a failed integrator; an error) ended it first.
+
+    Args:
+        ctrl: a controller of the engine's protocol with ``robot`` and ``q_star``
+            (:class:`~pidpbc_pin.PIDPBC`, :class:`~pidpbc_pin.LQR`...).
+        grid: ``{joint: values}`` over one or two coordinates [rad]/[m], the others at q*
+            (the first axis varies slowest); or an explicit (N, n) array of configurations.
+            At most :data:`MAX_GRID_POINTS` points.
+        t_final: duration of every run [s].
+        tolerance: convergence tolerance on max |q(t_final) - q*| [rad]/[m].
+        v0: initial velocity (n,) of every run [rad/s]/[m/s]; default zero.
+        n_jobs, backend: as for :func:`~pidpbc_pin.simulate_many`.
+        kwargs: further ``simulate`` keywords common to every run (``plant=``,
+            ``torque_limits=``, ``rtol=``...); ``n_out`` defaults to 51 (only the final
+            state is used).
+
+    Returns:
+        A :class:`BasinMap`.
+
+    Raises:
+        ConfigurationError: a bad grid (unknown shape, too many points, non-finite
+            values), ``t_final`` or ``tolerance``, or what ``simulate_many`` refuses.
+        ActuationError: the grid names a coordinate the robot does not have.
+    """
+    from ..batch import simulate_many
+
+    robot = getattr(ctrl, "robot", None)
+    if robot is None or not hasattr(robot, "coordinate_names") or not hasattr(ctrl, "q_star"):
+        raise ConfigurationError(
+            f"basin_map needs a controller with .robot and .q_star (PIDPBC, LQR...), got "
+            f"{type(ctrl).__name__}"
+        )
+    t_final = _check_positive("t_final", t_final, "[s]")
+    tolerance = _check_positive("tolerance", tolerance, "[rad]/[m]")
+    q0, axes, values = grid_states(ctrl, grid)
+    kwargs.setdefault("n_out", 51)
+    runs = simulate_many(ctrl, q0, v0, t_final=t_final, n_jobs=n_jobs, backend=backend,
+                         **kwargs)
+    err = np.abs(runs.final_error).max(axis=1)
+    outcome = tuple(_outcome(s, float(e), tolerance) for s, e in zip(runs.status, err,
+                                                                    strict=True))
+    return BasinMap(
+        controller=f"{type(ctrl).__name__}({robot.name!r})", q_star=np.asarray(ctrl.q_star, dtype=float), q0=runs.q0,
+        v0=runs.v0, outcome=outcome, status=runs.status, error=err, t_final=t_final,
+        tolerance=tolerance, axes=axes, values=values,
+        coordinate_names=tuple(robot.coordinate_names), elapsed=runs.elapsed,
+        messages=runs.message,
+    )

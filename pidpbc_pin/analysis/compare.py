@@ -1,0 +1,575 @@
+"""Side by side: PID-PBC, the LQR baseline and any other controller on the same scenarios.
+
+:func:`compare` answers the question the paper's conclusion asks (compare transients and
+estimated domains of attraction): for each controller one row of
+
+* the transient of nominal runs from rest (settling time, overshoot, peak torque, final
+  error), on the nominal model;
+* the certified region (:func:`~pidpbc_pin.region_of_attraction`: the share of the domain's
+  samples, at rest, inside the certified sub-level set);
+* the simulated basin (:func:`~pidpbc_pin.basin_map`: the share of a grid that converges);
+* the success rate of a robustness sweep: the same nominal starts on plants that are not
+  the model (+-20 % on every mass and length of a bundled model through
+  ``pp.load_model(name, **params)``, else every link's mass and inertia scaled), with
+  seeded sensor noise on a sampled-data loop, and with the torque saturated, each from the
+  engine's plant options (``plant=``, ``measurement_noise=`` with ``control_period=``,
+  ``torque_limits=``).
+
+Every run is seeded and deterministic: the same call gives the same table.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..assumptions import _check_samples, _check_seed
+from ..errors import ConfigurationError, PidPbcError
+from .basin import BasinMap, _outcome, basin_map
+
+__all__ = ["ROBUST_KINDS", "Comparison", "ComparisonRow", "Scenarios", "compare",
+           "mismatched_plants"]
+
+#: The kinds of robustness runs, in the order of the table's columns.
+ROBUST_KINDS = ("model", "noise", "saturation")
+
+
+def _number(name: str, value: Any, *, low: float = 0.0, high: float = math.inf,
+            open_low: bool = True, unit: str = "") -> float:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
+        raise ConfigurationError(f"Scenarios.{name} must be a number {unit}, got {value!r:.60}")
+    try:
+        val = float(value)
+    except OverflowError as exc:
+        raise ConfigurationError(f"Scenarios.{name} must be a finite number, got a huge int"
+                                 ) from exc
+    ok = (val > low if open_low else val >= low) and val < high and math.isfinite(val)
+    if not ok:
+        bracket = "(" if open_low else "["
+        raise ConfigurationError(
+            f"Scenarios.{name} must be in {bracket}{low:g}, {high:g}) {unit}, got {value!r}"
+        )
+    return val
+
+
+@dataclass(frozen=True)
+class Scenarios:
+    """What :func:`compare` runs (every field checked on construction).
+
+    Attributes:
+        q0: nominal initial configurations from rest, (k, n) or (n,) [rad]/[m].
+        t_final: duration of the nominal and robustness runs [s].
+        grid: the basin map's grid (as for :func:`~pidpbc_pin.basin_map`), or ``None``
+            (no basin column).
+        basin_t_final: duration of the basin runs [s] (default ``t_final``).
+        domain: configuration box of the certified region (``None``: the robot's default).
+        region_samples: samples of :func:`~pidpbc_pin.region_of_attraction`.
+        mass_length: relative model error of the robustness sweep, in [0, 1): two plants,
+            every mass and length times (1 - e) and times (1 + e); 0 disables.
+        plants: explicit mismatched plants (Robots with the same joints) instead.
+        noise: std (q, qdot) of the sensor noise [rad]/[m], [rad/s]/[m/s] of the noisy
+            runs (a number or a pair), or ``None`` (none).
+        control_period: sampling period of the noisy runs [s].
+        saturation: torque limit of the saturated runs as a fraction, in (0, 1], of the
+            smallest nominal peak torque of the controllers compared (the same limit for
+            all), or ``None`` (none).
+        tolerance: convergence tolerance of the nominal and basin runs [rad]/[m].
+        robust_tolerance: convergence tolerance of the robustness runs [rad]/[m].
+        seed: seed of the region samples and the noise.
+        n_jobs: worker processes of the batches (``simulate_many``).
+    """
+
+    q0: Any
+    t_final: float = 10.0
+    grid: Any = None
+    basin_t_final: float | None = None
+    domain: Any = None
+    region_samples: int = 512
+    mass_length: float = 0.2
+    plants: Sequence[Any] | None = None
+    noise: Any = (1e-3, 1e-2)
+    control_period: float = 0.005
+    saturation: float | None = 0.75
+    tolerance: float = 1e-3
+    robust_tolerance: float = 0.05
+    seed: int = 0
+    n_jobs: int = 1
+
+    def __post_init__(self) -> None:
+        try:
+            q0 = np.array(self.q0, dtype=float)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise ConfigurationError(
+                f"Scenarios.q0 must be configurations (k, n) or (n,), got {self.q0!r:.60}"
+            ) from exc
+        q0 = q0[None, :] if q0.ndim == 1 else q0
+        if q0.ndim != 2 or q0.shape[0] < 1 or q0.shape[1] < 1 or not np.all(np.isfinite(q0)):
+            raise ConfigurationError(
+                f"Scenarios.q0 must be finite configurations (k, n) or (n,), got shape "
+                f"{np.shape(self.q0)}"
+            )
+        q0.setflags(write=False)
+        object.__setattr__(self, "q0", q0)
+        _number("t_final", self.t_final, unit="[s]")
+        if self.basin_t_final is not None:
+            _number("basin_t_final", self.basin_t_final, unit="[s]")
+        _check_samples(self.region_samples)
+        _number("mass_length", self.mass_length, high=1.0, open_low=False)
+        _number("control_period", self.control_period, high=self.t_final, unit="[s]")
+        if self.saturation is not None:
+            _number("saturation", self.saturation, high=1.0 + 1e-12)
+        _number("tolerance", self.tolerance, unit="[rad]/[m]")
+        _number("robust_tolerance", self.robust_tolerance, unit="[rad]/[m]")
+        _check_seed(self.seed)
+        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, (int, np.integer)) \
+                or self.n_jobs == 0:
+            raise ConfigurationError(f"Scenarios.n_jobs must be a nonzero integer, got "
+                                     f"{self.n_jobs!r:.40}")
+        if self.noise is not None:
+            try:
+                std = np.array(self.noise, dtype=float).reshape(-1)
+            except (TypeError, ValueError, OverflowError) as exc:
+                raise ConfigurationError(
+                    f"Scenarios.noise must be a std or a pair (std_q, std_qdot), got "
+                    f"{self.noise!r:.60}") from exc
+            if std.size not in (1, 2) or not np.all(np.isfinite(std)) or np.any(std < 0):
+                raise ConfigurationError(
+                    f"Scenarios.noise must be one or two finite stds >= 0, got {self.noise!r:.60}"
+                )
+        if self.plants is not None and (isinstance(self.plants, (str, bytes, Mapping))
+                                        or not isinstance(self.plants, Sequence)):
+            raise ConfigurationError(
+                f"Scenarios.plants must be a sequence of Robots, got {self.plants!r:.60}"
+            )
+
+
+# ---------------------------------------------------------------------------- plants
+def _scale_xml(xml: str, factor: float) -> str:
+    """Every link's mass and inertia tensor in a URDF scaled by ``factor``."""
+
+    def scale(match: re.Match[str]) -> str:
+        return f'{match.group(1)}="{float(match.group(2)) * factor!r}"'
+
+    out = re.sub(r'(<mass\s+value)\s*=\s*"([^"]+)"', scale, xml)
+
+    def inertia(match: re.Match[str]) -> str:
+        return re.sub(r'\b(i[xyz]{2})\s*=\s*"([^"]+)"', scale, match.group(0))
+
+    return re.sub(r"<inertia\b[^>]*>", inertia, out)
+
+
+def mismatched_plants(robot: Any, error: float) -> list[tuple[str, Any]]:
+    """Two plants with a relative model error ``error``: (label, Robot) pairs.
+
+    For a bundled model loaded with its default parameters every parameter whose name
+    says mass or length (not a rail's half-length) is multiplied by (1 - error), then by
+    (1 + error), through ``pp.load_model(name, **params)``: the masses, the inertias that
+    follow from them, the lengths and the equilibrium torques all change. For any other
+    robot every link's mass and inertia tensor in its URDF is scaled instead (lengths kept).
+    """
+    from dataclasses import fields
+
+    from ..models import MODELS, load_model, urdf_path
+    from ..robot import Robot
+
+    if not error:
+        return []
+    out = []
+    name = getattr(robot, "name", None)
+    bundled = name in MODELS and robot.urdf_xml is not None and \
+        robot.urdf_xml == urdf_path(name).read_text(encoding="utf-8")
+    for factor in (1.0 - error, 1.0 + error):
+        label = f"model x{factor:g}"
+        if bundled:
+            spec = MODELS[name]
+            params = {f.name: f.default * factor for f in fields(spec.params_type)
+                      if "mass" in f.name or ("length" in f.name and "half" not in f.name)}
+            out.append((label, load_model(name, **params)))
+            continue
+        if robot.urdf_xml is None:
+            raise ConfigurationError(
+                f"robot {name!r} has no URDF text to scale: give Scenarios(plants=[...])"
+            )
+        springs = {j: (sp.stiffness, sp.rest) for j, sp in robot.springs.items()}
+        plant = Robot.from_urdf(_scale_xml(robot.urdf_xml, factor),
+                                actuated=list(robot.actuated_joints), gravity=robot.gravity,
+                                springs=springs or None,
+                                package_dirs=list(robot._package_dirs), name=name)
+        out.append((label, plant))
+    return out
+
+
+# ---------------------------------------------------------------------------- result
+@dataclass(frozen=True)
+class ComparisonRow:
+    """One controller's row of a :class:`Comparison` (see :func:`compare`).
+
+    Attributes:
+        label: the controller's name in the table.
+        settling_time: largest 2 % settling time of the nominal runs [s] (inf: one did not
+            settle).
+        overshoot: largest overshoot of a displaced coordinate past q*, relative to its
+            initial displacement [%].
+        peak_torque: max |tau_i| over the nominal runs (m,) [N]/[N m].
+        final_error: max |q(t_final) - q*| over the nominal runs [rad]/[m].
+        nominal_converged: nominal runs that converged, of ``nominal_runs``.
+        region_fraction: the certified region's share of the domain (NaN: no certificate).
+        basin_fraction: the basin map's converged share (NaN: no grid).
+        robust_success: converged share of all robustness runs (NaN: none).
+        robust_by_kind: converged share per kind of :data:`ROBUST_KINDS` present.
+        robust_runs: number of robustness runs.
+        notes: why a column is missing.
+    """
+
+    label: str
+    settling_time: float
+    overshoot: float
+    peak_torque: np.ndarray
+    final_error: float
+    nominal_converged: int
+    nominal_runs: int
+    region_fraction: float
+    basin_fraction: float
+    robust_success: float
+    robust_by_kind: dict[str, float]
+    robust_runs: int
+    notes: tuple[str, ...] = ()
+
+
+_COLUMNS = (("settling [s]", "settling_time", "{:.3g}"), ("overshoot [%]", "overshoot", "{:.3g}"),
+            ("peak |tau|", "peak", "{:.4g}"), ("final error", "final_error", "{:.2e}"),
+            ("certified", "region_fraction", "{:.1%}"), ("basin", "basin_fraction", "{:.1%}"),
+            ("robust", "robust_success", "{:.0%}"))
+
+
+@dataclass(frozen=True, repr=False, eq=False)
+class Comparison:
+    """Result of :func:`compare`: one :class:`ComparisonRow` per controller.
+
+    Attributes:
+        rows: the rows, in the order of the controllers.
+        scenarios: the :class:`Scenarios` run.
+        basins: label -> :class:`~pidpbc_pin.analysis.basin.BasinMap` (when a grid was given).
+        regions: label -> :class:`~pidpbc_pin.RegionEstimate` (when certified).
+        robust_labels: the robustness runs' labels, in order.
+        robust_outcomes: label -> per-run outcome (True converged) of those runs.
+    """
+
+    rows: tuple[ComparisonRow, ...]
+    scenarios: Scenarios
+    basins: dict[str, BasinMap] = field(default_factory=dict)
+    regions: dict[str, Any] = field(default_factory=dict)
+    robust_labels: tuple[str, ...] = ()
+    robust_outcomes: dict[str, tuple[bool, ...]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.rows, (tuple, list)) or not all(
+            isinstance(r, ComparisonRow) for r in self.rows
+        ) or not isinstance(self.scenarios, Scenarios):
+            raise ConfigurationError(
+                "Comparison is made by pp.compare(controllers, scenarios); got rows "
+                f"{self.rows!r:.40} and scenarios {self.scenarios!r:.40}"
+            )
+
+    def __getitem__(self, label: str) -> ComparisonRow:
+        for r in self.rows:
+            if r.label == label:
+                return r
+        raise ConfigurationError(f"no controller {label!r:.40}; the labels are "
+                                 + ", ".join(repr(r.label) for r in self.rows))
+
+    def _cell(self, row: ComparisonRow, attr: str, fmt: str) -> str:
+        val = float(np.max(row.peak_torque)) if attr == "peak" else getattr(row, attr)
+        return "-" if val is None or (isinstance(val, float) and math.isnan(val)) \
+            else fmt.format(val)
+
+    def to_pandas(self) -> Any:
+        """A ``pandas.DataFrame``, one row per controller (index ``controller``)."""
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError("Comparison.to_pandas() needs pandas: pip install pandas") from exc
+        recs = []
+        for r in self.rows:
+            rec: dict[str, Any] = {"controller": r.label, "settling_time": r.settling_time,
+                                   "overshoot_pct": r.overshoot}
+            for j, v in enumerate(r.peak_torque):
+                rec[f"peak_tau[{j}]"] = float(v)
+            rec.update(final_error=r.final_error,
+                       nominal_converged=f"{r.nominal_converged}/{r.nominal_runs}",
+                       region_fraction=r.region_fraction, basin_fraction=r.basin_fraction,
+                       robust_success=r.robust_success, robust_runs=r.robust_runs)
+            for k, v in r.robust_by_kind.items():
+                rec[f"robust[{k}]"] = v
+            recs.append(rec)
+        return pd.DataFrame(recs).set_index("controller")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable table."""
+        def clean(x: Any) -> Any:
+            return None if isinstance(x, float) and not math.isfinite(x) else x
+
+        return {r.label: {"settling_time": clean(float(r.settling_time)),
+                          "overshoot_pct": clean(float(r.overshoot)),
+                          "peak_torque": [float(v) for v in r.peak_torque],
+                          "final_error": clean(float(r.final_error)),
+                          "nominal_converged": r.nominal_converged,
+                          "nominal_runs": r.nominal_runs,
+                          "region_fraction": clean(float(r.region_fraction)),
+                          "basin_fraction": clean(float(r.basin_fraction)),
+                          "robust_success": clean(float(r.robust_success)),
+                          "robust_by_kind": {k: clean(float(v)) for k, v in
+                                             r.robust_by_kind.items()},
+                          "robust_runs": r.robust_runs, "notes": list(r.notes)}
+                for r in self.rows}
+
+    def _table(self) -> tuple[list[str], list[list[str]]]:
+        head = ["controller", *(c[0] for c in _COLUMNS)]
+        body = [[r.label, *(self._cell(r, a, f) for _, a, f in _COLUMNS)] for r in self.rows]
+        return head, body
+
+    def _footer(self) -> list[str]:
+        sc = self.scenarios
+        kinds = ", ".join(sorted({k for r in self.rows for k in r.robust_by_kind}))
+        lines = [f"nominal: {sc.q0.shape[0]} start(s) from rest, {sc.t_final:g} s, converged "
+                 f"within {sc.tolerance:g}; robust: {kinds or 'none'}, converged within "
+                 f"{sc.robust_tolerance:g} (seed {sc.seed})"]
+        for r in self.rows:
+            if r.robust_by_kind:
+                lines.append(f"{r.label}: robust " + ", ".join(
+                    f"{k} {v:.0%}" for k, v in r.robust_by_kind.items()))
+            lines += [f"{r.label}: {n}" for n in r.notes]
+        return lines
+
+    def __str__(self) -> str:
+        head, body = self._table()
+        width = [max(len(x[i]) for x in [head, *body]) for i in range(len(head))]
+        fmt = "  ".join(f"{{:<{w}}}" for w in width)
+        lines = [fmt.format(*head), fmt.format(*("-" * w for w in width))]
+        lines += [fmt.format(*b) for b in body]
+        return "\n".join(lines + self._footer())
+
+    def __repr__(self) -> str:
+        return f"Comparison({', '.join(r.label for r in self.rows)})"
+
+    def _repr_html_(self) -> str:
+        e = html.escape
+        head, body = self._table()
+        th = "".join(f"<th>{e(h)}</th>" for h in head)
+        tr = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in b) + "</tr>" for b in body)
+        foot = "".join(f"<li>{e(x)}</li>" for x in self._footer())
+        return (f"<div class='pidpbc-compare'><table><thead><tr>{th}</tr></thead>"
+                f"<tbody>{tr}</tbody></table><ul>{foot}</ul></div>")
+
+
+# ---------------------------------------------------------------------------- the runs
+def _overshoot(traj: Any, q_star: np.ndarray) -> float:
+    """Largest overshoot past q* of the coordinates displaced at t = 0 [%]."""
+    d0 = traj.q[0] - q_star
+    moved = np.abs(d0) > 1e-9
+    if not np.any(moved):
+        return 0.0
+    past = -(traj.q[:, moved] - q_star[moved]) * np.sign(d0[moved])
+    return float(100.0 * np.max(np.clip(past.max(axis=0), 0.0, None) / np.abs(d0[moved])))
+
+
+def _nominal(ctrl: Any, sc: Scenarios) -> dict[str, Any]:
+    from ..batch import simulate_many
+
+    runs = simulate_many(ctrl, sc.q0, t_final=sc.t_final, n_out=1001, keep_trajectories=True,
+                         n_jobs=sc.n_jobs)
+    err = np.abs(runs.final_error).max(axis=1)
+    ok = [_outcome(s, float(x), sc.tolerance) == "converged"
+          for s, x in zip(runs.status, err, strict=True)]
+    q_star = np.asarray(ctrl.q_star, dtype=float)
+    over = [_overshoot(t, q_star) for t in runs.trajectories if t is not None and len(t)]
+    ts = runs.settling_time
+    return {"settling_time": float(np.max(np.where(np.isnan(ts), np.inf, ts))),
+            "overshoot": float(max(over)) if over else math.nan,
+            "peak_torque": np.nanmax(runs.peak_torque, axis=0),
+            "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.nan,
+            "nominal_converged": int(sum(ok)), "nominal_runs": len(ok)}
+
+
+def _perturbations(robot: Any, sc: Scenarios, limit: np.ndarray | None
+                   ) -> list[tuple[str, str, dict[str, Any]]]:
+    """(kind, label, simulate keywords) of each robustness run per nominal start."""
+    out: list[tuple[str, str, dict[str, Any]]] = []
+    plants = (list(enumerate(sc.plants)) if sc.plants is not None
+              else mismatched_plants(robot, sc.mass_length))
+    for label, plant in plants:
+        out.append(("model", f"plant {label}", {"plant": plant}))
+    if sc.noise is not None and np.any(np.asarray(sc.noise, dtype=float) > 0):
+        noise = sc.noise if np.ndim(sc.noise) == 0 else tuple(sc.noise)
+        out.append(("noise", f"noise {noise}", {"measurement_noise": noise,
+                                                "control_period": sc.control_period}))
+    if limit is not None:
+        out.append(("saturation", "torque limit " + np.array2string(limit, precision=4),
+                    {"torque_limits": limit}))
+    return out
+
+
+def _robust(ctrl: Any, sc: Scenarios, perts: list[tuple[str, str, dict[str, Any]]]
+            ) -> tuple[list[str], list[str], list[bool]]:
+    from ..batch import simulate_many
+
+    kinds, labels, options, q0s = [], [], [], []
+    for i, q0 in enumerate(sc.q0):
+        for kind, label, kw in perts:
+            kinds.append(kind)
+            labels.append(f"q0[{i}], {label}")
+            options.append(dict(kw))
+            q0s.append(q0)
+    if not q0s:
+        return [], [], []
+    seeds = np.random.SeedSequence(sc.seed).spawn(len(q0s))
+    for opt, s in zip(options, seeds, strict=True):
+        if "measurement_noise" in opt:
+            opt["seed"] = int(s.generate_state(1)[0])
+    runs = simulate_many(ctrl, np.array(q0s), options=options, t_final=sc.t_final, n_out=101,
+                         n_jobs=sc.n_jobs)
+    err = np.abs(runs.final_error).max(axis=1)
+    ok = [_outcome(s, float(x), sc.robust_tolerance) == "converged"
+          for s, x in zip(runs.status, err, strict=True)]
+    return kinds, labels, ok
+
+
+def _row(label: str, ctrl: Any, sc: Scenarios, nominal: dict[str, Any],
+         perts: list[tuple[str, str, dict[str, Any]]]) -> tuple[ComparisonRow, Any, Any, Any]:
+    from .region import region_of_attraction
+
+    notes: list[str] = []
+    region = None
+    try:
+        region = region_of_attraction(ctrl, sc.domain, samples=sc.region_samples, seed=sc.seed)
+        region_fraction = float(region.fraction)
+    except PidPbcError as exc:
+        region_fraction = math.nan
+        notes.append(f"no certified region: {exc}")
+    basin = None
+    if sc.grid is not None:
+        basin = basin_map(ctrl, sc.grid, sc.basin_t_final or sc.t_final,
+                          tolerance=sc.tolerance, n_jobs=sc.n_jobs)
+    kinds, labels, ok = _robust(ctrl, sc, perts)
+    by_kind = {k: float(np.mean([o for kk, o in zip(kinds, ok, strict=True) if kk == k]))
+               for k in ROBUST_KINDS if k in kinds}
+    row = ComparisonRow(
+        label=label, **nominal, region_fraction=region_fraction,
+        basin_fraction=math.nan if basin is None else basin.fraction,
+        robust_success=float(np.mean(ok)) if ok else math.nan, robust_by_kind=by_kind,
+        robust_runs=len(ok), notes=tuple(notes))
+    return row, region, basin, (tuple(labels), tuple(ok))
+
+
+def _labels(controllers: Sequence[Any], labels: Any) -> list[str]:
+    if labels is None:
+        out = []
+        for c in controllers:
+            base = type(c).__name__
+            k, name = 2, base
+            while name in out:
+                name, k = f"{base} {k}", k + 1
+            out.append(name)
+        return out
+    if isinstance(labels, str) or not isinstance(labels, Sequence) or len(labels) != len(
+        controllers
+    ) or not all(isinstance(x, str) for x in labels) or len(set(labels)) != len(labels):
+        raise ConfigurationError(
+            f"labels must be {len(controllers)} distinct strings, one per controller, got "
+            f"{labels!r:.80}"
+        )
+    return list(labels)
+
+
+def compare(controllers: Sequence[Any], scenarios: Any, labels: Sequence[str] | None = None
+            ) -> Comparison:
+    """Compare controllers of one robot on the same scenarios: one table.
+
+    For each controller (a :class:`~pidpbc_pin.PIDPBC`, an :class:`~pidpbc_pin.LQR`, any
+    controller of the engine's protocol with ``robot`` and ``q_star``):
+
+    * **nominal runs** from rest at each ``scenarios.q0`` for ``t_final``: the largest 2 %
+      settling time (``Trajectory.settling_time()``), the largest overshoot past q* of a
+      displaced coordinate relative to its initial displacement, the peak |tau| per
+      actuator, the largest final error :math:`\\|q(t_{final}) - q^\\star\\|_\\infty`;
+    * the **certified region**'s share of the domain (``region_of_attraction(ctrl,
+      domain).fraction``; NaN with a note for a controller without a certificate);
+    * the **basin fraction** on ``scenarios.grid`` (:func:`~pidpbc_pin.basin_map`);
+    * the **robustness success rate**: the nominal starts on the mismatched plants
+      (:func:`mismatched_plants`), with sensor noise on a sampled-data loop, and with the
+      torque clipped to ``saturation`` times the smallest nominal peak torque of all
+      controllers (one limit for all); a run succeeds when it ends within
+      ``robust_tolerance`` of q*.
+
+    Args:
+        controllers: the controllers, all of the same robot (same coordinates).
+        scenarios: a :class:`Scenarios` (or a dict of its fields).
+        labels: names in the table (default: the class names, numbered when repeated).
+
+    Returns:
+        A :class:`Comparison` (text, HTML in Jupyter, ``to_pandas()``, ``to_dict()``, and
+        the basin maps and regions for :meth:`BasinMap.plot`).
+
+    Raises:
+        ConfigurationError: no controllers, controllers of different robots, bad labels
+            or scenarios (and what the runs' own validation refuses).
+    """
+    if isinstance(scenarios, Mapping):
+        scenarios = Scenarios(**scenarios)
+    if not isinstance(scenarios, Scenarios):
+        raise ConfigurationError(
+            f"scenarios must be a pp.Scenarios (or a dict of its fields), got "
+            f"{scenarios!r:.60}"
+        )
+    if isinstance(controllers, (str, bytes, Mapping)) or not isinstance(controllers, Sequence) \
+            or not controllers:
+        raise ConfigurationError(
+            f"controllers must be a non-empty list of controllers, got {controllers!r:.60}"
+        )
+    names = None
+    for i, c in enumerate(controllers):
+        robot = getattr(c, "robot", None)
+        if robot is None or not hasattr(c, "q_star") or not hasattr(robot, "coordinate_names"):
+            raise ConfigurationError(
+                f"controllers[{i}] must be a controller with .robot and .q_star, got "
+                f"{type(c).__name__}"
+            )
+        if names is not None and tuple(robot.coordinate_names) != names:
+            raise ConfigurationError(
+                f"controllers[{i}] has coordinates {robot.coordinate_names}; the first has "
+                f"{names}: compare controllers of one robot"
+            )
+        names = tuple(robot.coordinate_names)
+    if scenarios.q0.shape[1] != len(names):
+        raise ConfigurationError(
+            f"Scenarios.q0 has {scenarios.q0.shape[1]} coordinates; the robot has "
+            f"{len(names)}: {names}"
+        )
+    return _run(list(controllers), scenarios, _labels(controllers, labels))
+
+
+def _run(controllers: list[Any], sc: Scenarios, labels: list[str]) -> Comparison:
+    nominals = [_nominal(c, sc) for c in controllers]
+    limit = None
+    if sc.saturation is not None:
+        peaks = np.array([n["peak_torque"] for n in nominals], dtype=float)
+        limit = sc.saturation * np.nanmin(peaks, axis=0)
+        limit = np.where(np.isfinite(limit) & (limit > 0), limit, np.inf)
+    perts = _perturbations(controllers[0].robot, sc, limit)
+    rows, regions, basins, outcomes = [], {}, {}, {}
+    for label, ctrl, nominal in zip(labels, controllers, nominals, strict=True):
+        row, region, basin, (run_labels, ok) = _row(label, ctrl, sc, nominal, perts)
+        rows.append(row)
+        outcomes[label] = ok
+        if region is not None:
+            regions[label] = region
+        if basin is not None:
+            basins[label] = basin
+    return Comparison(rows=tuple(rows), scenarios=sc, basins=basins, regions=regions,
+                      robust_labels=run_labels if rows else (), robust_outcomes=outcomes)
