@@ -62,7 +62,12 @@ def world():
     gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
     ctrl = pp.PIDPBC(robot, gains, np.zeros(2))
     traj = pp.simulate(ctrl, [0.1, 0.0], t_final=0.1, n_out=11)
-    return {"robot": robot, "gains": gains, "ctrl": ctrl, "traj": traj}
+    basin = pp.basin_map(ctrl, {"pendulum": [0.0, 0.1], "cart": [0.0, 0.1]}, 0.1, n_jobs=1)
+    region = pp.region_of_attraction(ctrl, samples=16, seed=0)
+    scenarios = pp.Scenarios(q0=[0.1, 0.0], t_final=0.1, region_samples=16, mass_length=0.0,
+                             noise=None, saturation=None)
+    return {"robot": robot, "gains": gains, "ctrl": ctrl, "traj": traj, "basin": basin,
+            "region": region, "scenarios": scenarios}
 
 
 class _Timeout(BaseException):

@@ -57,8 +57,11 @@ class ControlUnavailable(PidPbcError, ImportError):
         super().__init__(msg)
 
 
-def _readonly(x: Any) -> np.ndarray:
-    arr = np.array(x, dtype=float)
+def _readonly(x: Any, what: str = "array") -> np.ndarray:
+    try:
+        arr = np.array(x, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.60}") from exc
     arr.setflags(write=False)
     return arr
 
@@ -98,9 +101,56 @@ class Linearization:
 
     def __post_init__(self) -> None:
         for name in ("A", "B", "q_star", "tau_star", "x_star"):
-            object.__setattr__(self, name, _readonly(getattr(self, name)))
+            object.__setattr__(self, name, _readonly(getattr(self, name),
+                                                     f"Linearization.{name}"))
         if self.invariant is not None:
-            object.__setattr__(self, "invariant", _readonly(self.invariant))
+            object.__setattr__(self, "invariant", _readonly(self.invariant,
+                                                            "Linearization.invariant"))
+        self._check_shapes()
+
+    def _check_shapes(self) -> None:
+        A, B = self.A, self.B
+        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 1:
+            raise ConfigurationError(f"Linearization.A must be square (N, N), got {A.shape}")
+        N = A.shape[0]
+        if B.ndim != 2 or B.shape[0] != N:
+            raise ConfigurationError(f"Linearization.B must be (N = {N}, m), got {B.shape}")
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise ConfigurationError("Linearization.A and B must be finite")
+        for name in ("state_names", "input_names"):
+            val = getattr(self, name)
+            if not isinstance(val, (tuple, list)) or not all(isinstance(x, str) for x in val):
+                raise ConfigurationError(f"Linearization.{name} must be a tuple of str, got "
+                                         f"{val!r:.60}")
+        if len(self.state_names) != N or len(self.input_names) != B.shape[1]:
+            raise ConfigurationError(
+                f"Linearization needs {N} state names and {B.shape[1]} input names, got "
+                f"{len(self.state_names)} and {len(self.input_names)}"
+            )
+        if self.x_star.shape != (N,) or self.q_star.ndim != 1 or self.tau_star.ndim != 1:
+            raise ConfigurationError(
+                f"Linearization.x_star must be ({N},) and q_star, tau_star vectors; got "
+                f"{self.x_star.shape}, {self.q_star.shape}, {self.tau_star.shape}"
+            )
+        if self.invariant is not None and (self.invariant.ndim != 2
+                                           or self.invariant.shape[1] != N):
+            raise ConfigurationError(
+                f"Linearization.invariant must be (m, {N}), got {self.invariant.shape}"
+            )
+        idx = self.invariant_states
+        m_inv = 0 if self.invariant is None else self.invariant.shape[0]
+        if not isinstance(idx, (tuple, list)) or len(idx) != m_inv or not all(
+            isinstance(i, (int, np.integer)) and not isinstance(i, bool) and 0 <= i < N
+            for i in idx
+        ):
+            raise ConfigurationError(
+                f"Linearization.invariant_states must be {m_inv} state indices in [0, {N}), "
+                f"got {idx!r:.60}"
+            )
+        if not isinstance(self.description, str):
+            raise ConfigurationError(
+                f"Linearization.description must be a str, got {self.description!r:.60}"
+            )
 
     @property
     def n_states(self) -> int:

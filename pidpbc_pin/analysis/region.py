@@ -171,10 +171,19 @@ class RegionEstimate:
     fraction: float
     extent: tuple[np.ndarray, np.ndarray] | None
     coordinate_names: tuple[str, ...]
-    _member: Callable[[np.ndarray, np.ndarray], bool] = field(compare=False)
-    _draw: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray] | None] = field(
-        compare=False
+    _member: Callable[[np.ndarray, np.ndarray], bool] | None = field(default=None,
+                                                                      compare=False)
+    _draw: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray] | None] | None = field(
+        default=None, compare=False
     )
+
+    def __post_init__(self) -> None:
+        if not (callable(self._member) and callable(self._draw)):
+            raise ConfigurationError(
+                "a RegionEstimate is made by pp.region_of_attraction(ctrl, domain, samples, "
+                "seed), which gives it its membership test; it cannot be built from its "
+                "fields alone"
+            )
 
     @property
     def empty(self) -> bool:
@@ -685,7 +694,9 @@ def region_of_attraction(
     """
     samples = _check_samples(samples)
     seed = _check_seed(seed)
-    if not (isinstance(det_margin, (int, float)) and 0.0 < float(det_margin) < 1.0):
+    if isinstance(det_margin, bool) or not (
+        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
+    ):
         raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
     from ..controller import PIDPBC
 

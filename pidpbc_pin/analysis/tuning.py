@@ -88,17 +88,40 @@ def nominal_run(
     half-width towards its upper bound, a small step from rest such as a first test on a
     bench would make. The run is ``pp.simulate`` with its default tolerances and stops.
     """
+    from ..robot import Robot
     from ..simulation import simulate
 
-    robot = ctrl.robot
+    robot = getattr(ctrl, "robot", None)
+    if not isinstance(robot, Robot) or not hasattr(ctrl, "q_star"):
+        raise ConfigurationError(
+            f"nominal_run needs a controller with .robot and .q_star (PIDPBC, LQR...), got "
+            f"{type(ctrl).__name__} {ctrl!r:.40}"
+        )
+    from .basin import _check_positive, check_vector
+
+    step = _nominal_step(step)
+    t_final = _check_positive("t_final", t_final, "[s]")
     lo, hi = _resolve_domain(robot, domain)
     if q0 is None:
         q0 = np.clip(ctrl.q_star + step * (hi - lo) / 2.0, lo, hi)
-    q0 = robot._check_vector(q0, "q0")
+    q0 = check_vector(q0, robot.n, "q0", robot.coordinate_names)
     traj = simulate(ctrl, q0, t_final=t_final, n_out=401, rtol=1e-8, atol=1e-10)
     peak = np.abs(traj.tau).max(axis=0) if len(traj) else np.full(robot.m, np.nan)
     err = float(np.abs(traj.q[-1] - ctrl.q_star).max()) if len(traj) else float("nan")
     return NominalRun(q0.copy(), float(t_final), traj.status, peak, err)
+
+
+def _nominal_step(step: Any) -> float:
+    """``step`` of :func:`nominal_run`: a number in (0, 1]."""
+    if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, float, np.number)):
+        raise ConfigurationError(f"step must be a number in (0, 1], got {step!r:.40}")
+    try:
+        val = float(step)
+    except OverflowError as exc:
+        raise ConfigurationError("step must be a number in (0, 1], got a huge int") from exc
+    if not 0.0 < val <= 1.0:
+        raise ConfigurationError(f"step must be a number in (0, 1], got {step!r}")
+    return val
 
 
 # ---------------------------------------------------------------------------- result
@@ -562,7 +585,9 @@ def _check_options(objective: Any, lemma1: Any, det_margin: Any, maxiter: Any,
     if lemma1 not in ("auto", True, False) or isinstance(lemma1, (int, float)) and not \
             isinstance(lemma1, bool):
         raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
-    if not (isinstance(det_margin, (int, float)) and 0.0 < float(det_margin) < 1.0):
+    if isinstance(det_margin, bool) or not (
+        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
+    ):
         raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
     for name, val, lo in (("maxiter", maxiter, 1), ("popsize", popsize, 4)):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:

@@ -954,7 +954,7 @@ def plot_basin(
         raise ConfigurationError(f"resolution must be an integer in [2, 400], got {resolution!r}")
     names = [basin.controller] + [o.controller for o in others]
     if labels is not None:
-        if isinstance(labels, str) or len(labels) != len(names) or not all(
+        if not isinstance(labels, (list, tuple)) or len(labels) != len(names) or not all(
             isinstance(x, str) for x in labels
         ):
             raise ConfigurationError(
@@ -962,6 +962,9 @@ def plot_basin(
                 f"{labels!r:.80}"
             )
         names = list(labels)
+    if ax is not None and not (callable(getattr(ax, "scatter", None))
+                               and hasattr(ax, "figure")):
+        raise ConfigurationError(f"ax must be matplotlib Axes or None, got {ax!r:.60}")
     fig = None
     if ax is None:
         fig = _figure(6.4, 4.8 if len(basin.axes) == 2 else 1.8 + 0.5 * len(names))

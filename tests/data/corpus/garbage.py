@@ -44,4 +44,11 @@ def valid_calls(fx: dict) -> dict[str, dict]:
         "external_urls": {"html": "<html></html>"},
         "fit_camera": {"robot": robot, "qs": traj.q},
         "CameraView": {"target": [0.0, 0.0, 0.0], "position": [0.0, -2.0, 0.5]},
+        "nominal_run": {"ctrl": ctrl, "t_final": 0.1},
+        "region_of_attraction": {"ctrl": ctrl, "samples": 16, "seed": 0},
+        "basin_map": {"ctrl": ctrl, "grid": {"pendulum": [0.0, 0.1]}, "t_final": 0.1,
+                      "n_jobs": 1},
+        "Scenarios": {"q0": [0.1, 0.0], "t_final": 0.1},
+        "compare": {"controllers": [ctrl], "scenarios": fx["scenarios"]},
+        "plot_basin": {"basin": fx["basin"], "region": fx["region"]},
     }
