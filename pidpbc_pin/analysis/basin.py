@@ -238,7 +238,7 @@ class BasinMap:
                 f"{grid}</div>")
 
     def plot(self, region: Any = None, others: Sequence[Any] = (), labels: Any = None,
-             ax: Any = None, resolution: int = 41) -> Any:
+             ax: Any = None, resolution: int = 25) -> Any:
         """The map drawn with matplotlib (see :func:`pidpbc_pin.viz.plots.plot_basin`)."""
         from ..viz.plots import plot_basin
 
@@ -406,8 +406,8 @@ def basin_map(
                                                                     strict=True))
     return BasinMap(
         controller=f"{type(ctrl).__name__}({robot.name!r})",
-        q_star=np.asarray(ctrl.q_star, dtype=float), q0=runs.q0, v0=runs.v0, outcome=outcome, status=runs.status, error=err, t_final=t_final,
-        tolerance=tolerance, axes=axes, values=values,
+        q_star=np.asarray(ctrl.q_star, dtype=float), q0=runs.q0, v0=runs.v0, outcome=outcome,
+        status=runs.status, error=err, t_final=t_final, tolerance=tolerance, axes=axes, values=values,
         coordinate_names=tuple(robot.coordinate_names), elapsed=runs.elapsed,
         messages=runs.message,
     )

@@ -909,7 +909,7 @@ def plot_basin(
     others: Sequence[Any] = (),
     labels: Sequence[str] | None = None,
     ax: Any = None,
-    resolution: int = 41,
+    resolution: int = 25,
 ) -> Any:
     """Draw a :class:`~pidpbc_pin.analysis.basin.BasinMap`, with a certified region and
     other controllers' maps on the same axes.

@@ -50,5 +50,5 @@ def valid_calls(fx: dict) -> dict[str, dict]:
                       "n_jobs": 1},
         "Scenarios": {"q0": [0.1, 0.0], "t_final": 0.1},
         "compare": {"controllers": [ctrl], "scenarios": fx["scenarios"]},
-        "plot_basin": {"basin": fx["basin"], "region": fx["region"]},
+        "plot_basin": {"basin": fx["basin"], "region": fx["region"], "resolution": 5},
     }
