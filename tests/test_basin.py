@@ -50,7 +50,7 @@ def test_a_map_point_is_the_direct_run(paper):
     traj = pp.simulate(paper, [0.1, 0.5], t_final=T_MAP, n_out=51)
     assert bm.status[k] == traj.status
     assert bm.error[k] == np.abs(traj.final_error()).max()  # bit for bit
-    expected = "converged" if traj.success and bm.error[k] <= TOL else "diverged"
+    expected = "converged" if traj.success and bm.error[k] <= TOL else "unsettled"
     assert bm.outcome[k] == expected
     assert bm.grid("error")[1, 1] == bm.error[k]
 
@@ -82,9 +82,10 @@ def test_a_controller_that_fails_somewhere_shows_it(paper, lqr, wide):
     assert 0.0 < wide.fraction < 1.0
     for o, s in zip(wide.outcome, wide.status, strict=True):
         assert (o == "stopped") == (s in ("singular_gain", "integration_failed", "error"))
-    # the LQR, from the pendulum lying far over, does not come back
-    far = pp.basin_map(lqr, {"pendulum": [0.0, 1.4]}, T_MAP, n_jobs=1)
-    assert far.outcome == ("converged", "diverged"), far.status
+    # the LQR, from the pendulum lying far over, does not come back (from 1.4 rad it does,
+    # slowly: not within the tolerance by T_MAP)
+    far = pp.basin_map(lqr, {"pendulum": [0.0, 1.4, 1.8]}, T_MAP, n_jobs=1)
+    assert far.outcome == ("converged", "unsettled", "diverged"), far.status
 
 
 def test_the_criterion_flips_at_its_tolerance(paper):
@@ -94,8 +95,9 @@ def test_the_criterion_flips_at_its_tolerance(paper):
     assert short.axes == () and short.outcome == ("converged",) and 1e-6 < err < 1.0
     assert pp.basin_map(paper, q0, 2.0, tolerance=err * 1.001, n_jobs=1).outcome == (
         "converged",)
+    # farther than the tolerance, yet closer than it started: unsettled, not diverged
     assert pp.basin_map(paper, q0, 2.0, tolerance=err * 0.999, n_jobs=1).outcome == (
-        "diverged",)
+        "unsettled",)
 
 
 def test_parallel_map_equals_serial(paper):
@@ -111,7 +113,8 @@ def test_text_html_and_pandas(wide):
     counts = wide.counts()
     assert sum(counts.values()) == 13 and set(counts) == set(BASIN_OUTCOMES)
     assert f"{wide.fraction:.1%} converged" in text
-    assert "pendulum: " + "".join({"converged": "o", "diverged": "x", "stopped": "s"}[o]
+    assert "pendulum: " + "".join({"converged": "o", "unsettled": "u", "diverged": "x",
+                                   "stopped": "s"}[o]
                                   for o in wide.outcome) in text
     assert "<pre>" in wide._repr_html_() and "Basin map" in wide._repr_html_()
     df = wide.to_pandas()

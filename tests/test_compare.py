@@ -91,7 +91,8 @@ def test_the_table_is_deterministic(controllers, scenarios, table):
 
 def test_text_html_and_pandas(table):
     text = str(table)
-    assert text.splitlines()[0].split()[:3] == ["controller", "settling", "[s]"]
+    assert text.splitlines()[0].split()[:4] == ["controller", "nominal", "settling", "[s]"]
+    assert text.splitlines()[2].split()[:2] == ["PID-PBC", "1/1"]
     assert "PID-PBC" in text and "LQR" in text and "converged within 0.05" in text
     assert "<table>" in table._repr_html_() and "certified" in table._repr_html_()
     df = table.to_pandas()

@@ -5,9 +5,11 @@ and sorts the runs into three outcomes, with a stated criterion:
 
 * ``"converged"``: the run reached ``t_final`` and
   :math:`\\|q(t_{final}) - q^\\star\\|_\\infty \\le` ``tolerance`` [rad]/[m];
-* ``"diverged"``: the run did not converge: the state blew up (status ``"diverged"`` or
-  ``"nan"``), or it reached ``t_final`` farther than ``tolerance`` from q* (it went to
-  another equilibrium, or is still moving);
+* ``"unsettled"``: the run reached ``t_final`` farther than ``tolerance`` from q* but
+  closer than it started, :math:`\\|q(t_{final}) - q^\\star\\|_\\infty \\le
+  \\|q(0) - q^\\star\\|_\\infty`: too slow for ``t_final``, or resting near q*;
+* ``"diverged"``: the state blew up (status ``"diverged"`` or ``"nan"``), or the run ended
+  farther from q* than it started (it went away, e.g. the pendulum fell);
 * ``"stopped"``: a stop event ended it before ``t_final``: the control law became singular
   (``"singular_gain"``, A5 fails along the motion), the integrator failed, or the run raised
   (``"error"``: e.g. a law already singular at the start).
@@ -33,19 +35,23 @@ from ..errors import ActuationError, ConfigurationError
 __all__ = ["BASIN_OUTCOMES", "MAX_GRID_POINTS", "BasinMap", "basin_map"]
 
 #: The outcomes of a map's points, in this order.
-BASIN_OUTCOMES = ("converged", "diverged", "stopped")
+BASIN_OUTCOMES = ("converged", "unsettled", "diverged", "stopped")
 #: Largest number of initial states of one map (checked before anything runs).
 MAX_GRID_POINTS = 100_000
 #: Default convergence tolerance on max |q(t_final) - q*| [rad]/[m].
 BASIN_TOLERANCE = 1e-3
-_SYMBOL = {"converged": "o", "diverged": "x", "stopped": "s"}
+_SYMBOL = {"converged": "o", "unsettled": "u", "diverged": "x", "stopped": "s"}
 _BLOWUP = ("diverged", "nan")
 _STOPPED = ("singular_gain", "integration_failed", "error")
 
 
-def _outcome(status: str, error: float, tolerance: float) -> str:
+def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
+    """The outcome of a run of ``status`` ending ``error`` from q*, started ``start`` from
+    it (both max-norms [rad]/[m])."""
     if status == "success":
-        return "converged" if error <= tolerance else "diverged"
+        if error <= tolerance:
+            return "converged"
+        return "unsettled" if error <= start else "diverged"
     if status in _BLOWUP:
         return "diverged"
     return "stopped"
@@ -217,8 +223,8 @@ class BasinMap:
                 if self.axes else "an explicit array of initial states")
         lines = [f"Basin map of {self.controller}",
                  f"  {len(self)} initial states over {over}",
-                 f"  converged {c['converged']}, diverged {c['diverged']}, stopped "
-                 f"{c['stopped']}: {self.fraction:.1%} converged",
+                 "  " + ", ".join(f"{k} {v}" for k, v in c.items())
+                 + f": {self.fraction:.1%} converged",
                  f"  {self.criterion()}"]
         return lines + self._char_map()
 
@@ -359,9 +365,10 @@ def basin_map(
     Every initial state of ``grid`` (from rest unless ``v0`` is given) is run for ``t_final``
     seconds by :func:`~pidpbc_pin.simulate_many` and classified (module docstring):
     converged when the run reached ``t_final`` with
-    :math:`\\|q(t_{final}) - q^\\star\\|_\\infty \\le` ``tolerance``, diverged when it blew up
-    or ended farther, stopped when a stop event (a singular control law, A5 failing along
-    the motion; a failed integrator; an error) ended it first.
+    :math:`\\|q(t_{final}) - q^\\star\\|_\\infty \\le` ``tolerance``, unsettled when it
+    ended farther but closer than it started, diverged when it blew up or ended farther than
+    it started, stopped when a stop event (a singular control law, A5 failing along the
+    motion; a failed integrator; an error) ended it first.
 
     Args:
         ctrl: a controller of the engine's protocol with ``robot`` and ``q_star``
@@ -402,8 +409,9 @@ def basin_map(
     runs = simulate_many(ctrl, q0, v0, t_final=t_final, n_jobs=n_jobs, backend=backend,
                          **kwargs)
     err = np.abs(runs.final_error).max(axis=1)
-    outcome = tuple(_outcome(s, float(e), tolerance) for s, e in zip(runs.status, err,
-                                                                    strict=True))
+    start = np.abs(runs.q0 - np.asarray(ctrl.q_star, dtype=float)).max(axis=1)
+    outcome = tuple(_outcome(s, float(e), tolerance, float(d))
+                    for s, e, d in zip(runs.status, err, start, strict=True))
     return BasinMap(
         controller=f"{type(ctrl).__name__}({robot.name!r})",
         q_star=np.asarray(ctrl.q_star, dtype=float), q0=runs.q0, v0=runs.v0, outcome=outcome,

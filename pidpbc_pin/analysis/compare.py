@@ -31,7 +31,7 @@ import numpy as np
 
 from ..assumptions import _check_samples, _check_seed
 from ..errors import ConfigurationError, PidPbcError
-from .basin import BasinMap, _outcome, basin_map
+from .basin import BasinMap, basin_map
 
 __all__ = ["ROBUST_KINDS", "Comparison", "ComparisonRow", "Scenarios", "compare",
            "mismatched_plants"]
@@ -212,12 +212,13 @@ class ComparisonRow:
 
     Attributes:
         label: the controller's name in the table.
-        settling_time: largest 2 % settling time of the nominal runs [s] (inf: one did not
-            settle).
+        settling_time: largest 2 % settling time of the converged nominal runs [s].
         overshoot: largest overshoot of a displaced coordinate past q*, relative to its
-            initial displacement [%].
-        peak_torque: max |tau_i| over the nominal runs (m,) [N]/[N m].
-        final_error: max |q(t_final) - q*| over the nominal runs [rad]/[m].
+            initial displacement, over the converged nominal runs [%].
+        peak_torque: max |tau_i| over the converged nominal runs (m,) [N]/[N m]. (These
+            three are NaN when no nominal run converged.)
+        final_error: max |q(t_final) - q*| over all the nominal runs [rad]/[m] (NaN when
+            every run raised).
         nominal_converged: nominal runs that converged, of ``nominal_runs``.
         region_fraction: the certified region's share of the domain (NaN: no certificate).
         basin_fraction: the basin map's converged share (NaN: no grid).
@@ -242,7 +243,7 @@ class ComparisonRow:
     notes: tuple[str, ...] = ()
 
 
-_COLUMNS = (("settling [s]", "settling_time", "{:.3g}"), ("overshoot [%]", "overshoot", "{:.3g}"),
+_COLUMNS = (("nominal", "nominal", "{}"), ("settling [s]", "settling_time", "{:.3g}"), ("overshoot [%]", "overshoot", "{:.3g}"),
             ("peak |tau|", "peak", "{:.4g}"), ("final error", "final_error", "{:.2e}"),
             ("certified", "region_fraction", "{:.1%}"), ("basin", "basin_fraction", "{:.1%}"),
             ("robust", "robust_success", "{:.0%}"))
@@ -285,6 +286,8 @@ class Comparison:
                                  + ", ".join(repr(r.label) for r in self.rows))
 
     def _cell(self, row: ComparisonRow, attr: str, fmt: str) -> str:
+        if attr == "nominal":
+            return f"{row.nominal_converged}/{row.nominal_runs}"
         val = float(np.max(row.peak_torque)) if attr == "peak" else getattr(row, attr)
         return "-" if val is None or (isinstance(val, float) and math.isnan(val)) \
             else fmt.format(val)
@@ -385,16 +388,21 @@ def _nominal(ctrl: Any, sc: Scenarios) -> dict[str, Any]:
     runs = simulate_many(ctrl, sc.q0, t_final=sc.t_final, n_out=1001, keep_trajectories=True,
                          n_jobs=sc.n_jobs)
     err = np.abs(runs.final_error).max(axis=1)
-    ok = [_outcome(s, float(x), sc.tolerance) == "converged"
-          for s, x in zip(runs.status, err, strict=True)]
+    ok = [s == "success" and x <= sc.tolerance for s, x in zip(runs.status, err, strict=True)]
     q_star = np.asarray(ctrl.q_star, dtype=float)
-    over = [_overshoot(t, q_star) for t in runs.trajectories if t is not None and len(t)]
-    ts = runs.settling_time
-    return {"settling_time": float(np.max(np.where(np.isnan(ts), np.inf, ts))),
-            "overshoot": float(max(over)) if over else math.nan,
-            "peak_torque": np.nanmax(runs.peak_torque, axis=0),
-            "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.nan,
-            "nominal_converged": int(sum(ok)), "nominal_runs": len(ok)}
+    good = np.array(ok, dtype=bool)
+    m = ctrl.robot.m
+    if not good.any():  # no transient to measure: only the final error says what happened
+        return {"settling_time": math.nan, "overshoot": math.nan,
+                "peak_torque": np.full(m, np.nan), "final_error": float(np.nanmax(err))
+                if np.any(np.isfinite(err)) else math.nan,
+                "nominal_converged": 0, "nominal_runs": len(ok)}
+    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g]
+    return {"settling_time": float(np.max(runs.settling_time[good])),
+            "overshoot": float(max(_overshoot(t, q_star) for t in trajs)),
+            "peak_torque": np.max(runs.peak_torque[good], axis=0),
+            "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf,
+            "nominal_converged": int(good.sum()), "nominal_runs": len(ok)}
 
 
 def _perturbations(robot: Any, sc: Scenarios, limit: np.ndarray | None
@@ -435,7 +443,7 @@ def _robust(ctrl: Any, sc: Scenarios, perts: list[tuple[str, str, dict[str, Any]
     runs = simulate_many(ctrl, np.array(q0s), options=options, t_final=sc.t_final, n_out=101,
                          n_jobs=sc.n_jobs)
     err = np.abs(runs.final_error).max(axis=1)
-    ok = [_outcome(s, float(x), sc.robust_tolerance) == "converged"
+    ok = [s == "success" and x <= sc.robust_tolerance
           for s, x in zip(runs.status, err, strict=True)]
     return kinds, labels, ok
 
@@ -494,10 +502,11 @@ def compare(controllers: Sequence[Any], scenarios: Any, labels: Sequence[str] | 
     For each controller (a :class:`~pidpbc_pin.PIDPBC`, an :class:`~pidpbc_pin.LQR`, any
     controller of the engine's protocol with ``robot`` and ``q_star``):
 
-    * **nominal runs** from rest at each ``scenarios.q0`` for ``t_final``: the largest 2 %
-      settling time (``Trajectory.settling_time()``), the largest overshoot past q* of a
-      displaced coordinate relative to its initial displacement, the peak |tau| per
-      actuator, the largest final error :math:`\\|q(t_{final}) - q^\\star\\|_\\infty`;
+    * **nominal runs** from rest at each ``scenarios.q0`` for ``t_final``: how many
+      converged (within ``tolerance``), and over those the largest 2 % settling time
+      (``Trajectory.settling_time()``), the largest overshoot past q* of a displaced
+      coordinate relative to its initial displacement and the peak |tau| per actuator; the
+      largest final error :math:`\\|q(t_{final}) - q^\\star\\|_\\infty` over all of them;
     * the **certified region**'s share of the domain (``region_of_attraction(ctrl,
       domain).fraction``; NaN with a note for a controller without a certificate);
     * the **basin fraction** on ``scenarios.grid`` (:func:`~pidpbc_pin.basin_map`);

@@ -809,8 +809,8 @@ def _check_dpi(dpi: Any) -> float:
 
 
 # --------------------------------------------------------------------------- basin maps
-_BASIN_STYLE = {"converged": ("o", "tab:green"), "diverged": ("x", "tab:red"),
-                "stopped": ("s", "tab:orange")}
+_BASIN_STYLE = {"converged": ("o", "tab:green"), "unsettled": ("^", "tab:olive"),
+                "diverged": ("x", "tab:red"), "stopped": ("s", "tab:orange")}
 _OTHER_COLOURS = ("tab:blue", "tab:purple", "tab:brown", "tab:gray")
 
 
@@ -914,8 +914,8 @@ def plot_basin(
     """Draw a :class:`~pidpbc_pin.analysis.basin.BasinMap`, with a certified region and
     other controllers' maps on the same axes.
 
-    Over a 2-D grid each initial state is a marker (green o converged, red x diverged,
-    orange square stopped); each map of ``others`` is drawn as the boundary (contour) of its
+    Over a 2-D grid each initial state is a marker (green o converged, olive triangle
+    unsettled, red x diverged, orange square stopped); each map of ``others`` is drawn as the boundary (contour) of its
     converged points; ``region`` (a :class:`~pidpbc_pin.RegionEstimate`) as its slice at
     rest (v = 0, the coordinates off the grid at q*), shaded inside a dashed line, evaluated
     by ``region.contains`` on a ``resolution`` x ``resolution`` grid spanning the map. Over
