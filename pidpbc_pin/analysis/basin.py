@@ -415,7 +415,8 @@ def basin_map(
     return BasinMap(
         controller=f"{type(ctrl).__name__}({robot.name!r})",
         q_star=np.asarray(ctrl.q_star, dtype=float), q0=runs.q0, v0=runs.v0, outcome=outcome,
-        status=runs.status, error=err, t_final=t_final, tolerance=tolerance, axes=axes, values=values,
+        status=runs.status, error=err, t_final=t_final, tolerance=tolerance, axes=axes,
+        values=values,
         coordinate_names=tuple(robot.coordinate_names), elapsed=runs.elapsed,
         messages=runs.message,
     )

@@ -243,7 +243,8 @@ class ComparisonRow:
     notes: tuple[str, ...] = ()
 
 
-_COLUMNS = (("nominal", "nominal", "{}"), ("settling [s]", "settling_time", "{:.3g}"), ("overshoot [%]", "overshoot", "{:.3g}"),
+_COLUMNS = (("nominal", "nominal", "{}"), ("settling [s]", "settling_time", "{:.3g}"),
+            ("overshoot [%]", "overshoot", "{:.3g}"),
             ("peak |tau|", "peak", "{:.4g}"), ("final error", "final_error", "{:.2e}"),
             ("certified", "region_fraction", "{:.1%}"), ("basin", "basin_fraction", "{:.1%}"),
             ("robust", "robust_success", "{:.0%}"))

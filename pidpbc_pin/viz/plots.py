@@ -915,11 +915,12 @@ def plot_basin(
     other controllers' maps on the same axes.
 
     Over a 2-D grid each initial state is a marker (green o converged, olive triangle
-    unsettled, red x diverged, orange square stopped); each map of ``others`` is drawn as the boundary (contour) of its
-    converged points; ``region`` (a :class:`~pidpbc_pin.RegionEstimate`) as its slice at
-    rest (v = 0, the coordinates off the grid at q*), shaded inside a dashed line, evaluated
-    by ``region.contains`` on a ``resolution`` x ``resolution`` grid spanning the map. Over
-    a 1-D grid every map is one row of markers and the region a shaded band.
+    unsettled, red x diverged, orange square stopped); each map of ``others`` is drawn as
+    the boundary (contour) of its converged points; ``region`` (a
+    :class:`~pidpbc_pin.RegionEstimate`) as its slice at rest (v = 0, the coordinates off
+    the grid at q*), shaded inside a dashed line, evaluated by ``region.contains`` on a
+    ``resolution`` x ``resolution`` grid spanning the map. Over a 1-D grid every map is one
+    row of markers and the region a shaded band.
 
     Args:
         basin: the map (over a grid ``{joint: values}`` of one or two coordinates).
