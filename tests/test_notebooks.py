@@ -27,6 +27,7 @@ NAMES = (
     "03_your_urdf",
     "04_overhead_crane",
     "05_linear_systems",
+    "06_pidpbc_vs_lqr",
 )
 #: Seconds a single cell may take before the run is declared hung.
 CELL_TIMEOUT = 300
@@ -224,3 +225,37 @@ def test_linear_systems_notebook_results(executed):
         assert r["eig_vs_printed"] > 1e-2, label
         assert r["hurwitz"] == (r["max_re"] < 0), label
     assert s["stable"]["hurwitz"] and not s["unstable"]["hurwitz"]
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_pidpbc_vs_lqr_notebook_results(executed):
+    nb, out = executed("06_pidpbc_vs_lqr")
+    s = _summary(nb)
+    # the certificates do not lie: every certified grid point converged on the map
+    assert s["region_in_basin"] == {"PID-PBC": True, "LQR": True}
+    for model in ("incline", "crane"):
+        rows = s[model]
+        assert set(rows) == {"PID-PBC", "LQR"}, model
+        for label, r in rows.items():
+            assert 0.0 < r["region_fraction"] < 1.0, (model, label)
+            assert 0.0 < r["basin_fraction"] <= 1.0, (model, label)
+            # a certified region inside the domain, a basin on a grid reaching beyond it
+            assert r["robust_runs"] == 4 * r["nominal_runs"], (model, label)
+            assert set(r["robust_by_kind"]) == {"model", "noise", "saturation"}
+    inc = s["incline"]
+    # the tuned PID-PBC is faster than the untuned LQR on both models
+    assert s["incline_decay"]["PID-PBC"] > s["incline_decay"]["LQR"] > 0
+    assert s["crane_decay"]["PID-PBC"] > s["crane_decay"]["LQR"] > 0
+    # the LQR's model-based holding torque leaves it off q* on a plant 20 % off; the
+    # PID-PBC's law stops where K(q_u) is singular, so its basin on the grid is smaller
+    assert inc["PID-PBC"]["robust_by_kind"]["model"] > inc["LQR"]["robust_by_kind"]["model"]
+    assert inc["PID-PBC"]["basin_fraction"] < inc["LQR"]["basin_fraction"]
+    assert s["crane"]["PID-PBC"]["nominal_converged"] == s["crane"]["PID-PBC"]["nominal_runs"]
+    # the paper's Sec. 6.2 start: outside both certificates, reached by both
+    for label, r in s["paper_start"].items():
+        assert r["status"] == "success" and r["final_error"] < 1e-4, label
+        assert r["certified"] is False, label
+    assert {"basins_incline.png", "transients_incline.png", "basins_crane.png"} <= {
+        p.name for p in out.iterdir()
+    }

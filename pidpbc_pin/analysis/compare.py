@@ -321,7 +321,7 @@ class Comparison:
 
         return {r.label: {"settling_time": clean(float(r.settling_time)),
                           "overshoot_pct": clean(float(r.overshoot)),
-                          "peak_torque": [float(v) for v in r.peak_torque],
+                          "peak_torque": [clean(float(v)) for v in r.peak_torque],
                           "final_error": clean(float(r.final_error)),
                           "nominal_converged": r.nominal_converged,
                           "nominal_runs": r.nominal_runs,
