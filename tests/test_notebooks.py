@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 nbformat = pytest.importorskip("nbformat")
@@ -193,6 +194,16 @@ def test_your_urdf_notebook_results(executed):
     nb, _ = executed("03_your_urdf")
     s = _summary(nb)
     assert s["in_class"] and s["final_error"] < 1e-4
+    # check -> tune -> certify -> simulate with no hand-picked number: the tuner refused the
+    # whole circle (upright pendulum), the halved domains led to gains, the run started in
+    # the certificate and lasted fifteen time constants of the linearised loop
+    assert s["tune_attempts"] > 1 and s["decay_rate"] > 0.0
+    lo, hi = s["domain"]
+    assert 0.0 < hi[0] < np.pi and lo[0] == -hi[0]
+    assert s["q0_certified"] and 0.0 < s["region_fraction"] < 1.0
+    assert s["t_final"] == pytest.approx(15.0 / s["decay_rate"], rel=1e-12)
+    gains = dict(kv.split("=") for kv in s["gains"].split(","))
+    assert set(gains) == {"ke", "ka", "ku", "KP", "KI", "KD"}
     assert "A3" in s["furuta_failed"]
     assert {"A3", "A4"} <= set(s["joint1_failed"])
     assert "A2" in s["joint2_failed"]
