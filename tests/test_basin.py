@@ -131,7 +131,7 @@ def test_plot_overlays_region_and_another_map(paper, lqr):
     region = pp.region_of_attraction(paper, domain={"pendulum": (-0.3, 0.9)}, samples=256)
     fig = a.plot(region=region, others=[b], labels=["PID-PBC", "LQR"], resolution=15)
     texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    assert any(t.startswith("LQR: converged boundary") for t in texts), texts
+    assert any(t.startswith("LQR: boundary of its converged points") for t in texts), texts
     assert any(t.startswith("certified region at rest") for t in texts), texts
     assert any(t.startswith("PID-PBC: converged") for t in texts), texts
     line = pp.basin_map(paper, {"cart": [-0.5, 0.0, 0.5]}, 2.0, n_jobs=1)

@@ -864,8 +864,11 @@ def _draw_basin_2d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str]
         z = other.converged.reshape(other.shape).astype(float)
         if 0.0 < z.mean() < 1.0:
             ax.contour(ox, oy, z, levels=[0.5], colors=[colour], linewidths=2.0)
+            what = "boundary of its converged points"
+        else:
+            what = "converged everywhere" if z.mean() == 1.0 else "converged nowhere"
         ax.plot([], [], color=colour, lw=2.0,
-                label=f"{labels[j + 1]}: converged boundary ({other.fraction:.0%})")
+                label=f"{labels[j + 1]}: {what} ({other.fraction:.0%})")
     if region is not None:
         spans, inside = _region_slice(region, basin, resolution)
         rx, ry = np.meshgrid(*spans, indexing="ij")
@@ -874,7 +877,8 @@ def _draw_basin_2d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str]
                         alpha=0.15)
             ax.contour(rx, ry, inside.astype(float), levels=[0.5], colors=["k"],
                        linestyles="--")
-        ax.plot([], [], "k--", label=f"certified region at rest ({inside.mean():.0%})")
+        ax.plot([], [], "k--",
+                label=f"certified region at rest ({inside.mean():.0%} of this slice)")
     ax.set_xlabel(basin.axes[0])
     ax.set_ylabel(basin.axes[1])
 
@@ -968,11 +972,11 @@ def plot_basin(
         raise ConfigurationError(f"ax must be matplotlib Axes or None, got {ax!r:.60}")
     fig = None
     if ax is None:
-        fig = _figure(6.4, 4.8 if len(basin.axes) == 2 else 1.8 + 0.5 * len(names))
+        fig = _figure(6.4, 5.4 if len(basin.axes) == 2 else 2.4 + 0.5 * len(names))
         ax = fig.add_subplot()
     draw = _draw_basin_2d if len(basin.axes) == 2 else _draw_basin_1d
     draw(ax, basin, others, names, region, int(resolution))
     ax.set_title(f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}",
                  fontsize="medium")
-    ax.legend(fontsize="small", loc="best")
+    ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2)
     return fig if fig is not None else ax.figure
