@@ -200,7 +200,7 @@ def mismatched_plants(robot: Any, error: float) -> list[tuple[str, Any]]:
         plant = Robot.from_urdf(_scale_xml(robot.urdf_xml, factor),
                                 actuated=list(robot.actuated_joints), gravity=robot.gravity,
                                 springs=springs or None,
-                                package_dirs=list(robot._package_dirs), name=name)
+                                package_dirs=list(robot.package_dirs), name=name)
         out.append((label, plant))
     return out
 
