@@ -14,16 +14,27 @@ True
 from __future__ import annotations
 
 from ._lazy import lazy_getattr
-from .errors import (
+from .errors import (  # every exception and warning class (errors.__all__)
     ActuationError,
     ConfigurationError,
+    ControlUnavailable,
     EquilibriumError,
     GainError,
+    MeshcatUnavailable,
+    MeshNotFoundWarning,
+    MeshWarning,
+    ModelParameterError,
     NotInClassError,
+    NotSelfContained,
     PidPbcError,
+    PidPbcWarning,
     SimulationError,
     TrajectoryFileError,
+    UnknownModelError,
+    UnstabilisableError,
     URDFError,
+    URDFFileNotFound,
+    UsageError,
 )
 from .robot import Robot, Spring
 
@@ -68,6 +79,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "AssumptionResult",
     "BatchResult",
     "ConfigurationError",
+    "ControlUnavailable",
     "Controller",
     "DiscretePIDPBC",
     "EquilibriumError",
@@ -77,9 +89,15 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "LQR",
     "LimitReport",
     "Linearization",
+    "MeshNotFoundWarning",
+    "MeshWarning",
+    "MeshcatUnavailable",
+    "ModelParameterError",
     "NotInClassError",
+    "NotSelfContained",
     "PIDPBC",
     "PidPbcError",
+    "PidPbcWarning",
     "RegionEstimate",
     "Robot",
     "RunSummary",
@@ -89,6 +107,10 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "TrajectoryFileError",
     "TuningResult",
     "URDFError",
+    "URDFFileNotFound",
+    "UnknownModelError",
+    "UnstabilisableError",
+    "UsageError",
     "__version__",
     "bundled_models",
     "check_assumptions",

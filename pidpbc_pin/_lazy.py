@@ -9,9 +9,8 @@ Numba, matplotlib and meshcat are imported where they are first needed, not by t
 from __future__ import annotations
 
 import importlib
-import sys
 import types
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 

@@ -35,16 +35,13 @@ from typing import Any
 import numpy as np
 
 from .errors import GainError, NotInClassError, PidPbcError
+from .errors import UsageError as _Usage
 
 __all__ = ["main"]
 
 EXIT_OK, EXIT_NOT_IN_CLASS, EXIT_BAD_INPUT = 0, 1, 2
 #: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
 EXIT_INTERRUPTED = 130
-
-
-class _Usage(PidPbcError, ValueError):
-    """Bad command-line arguments."""
 
 
 class _Parser(argparse.ArgumentParser):

@@ -1,8 +1,17 @@
-"""Exceptions (and warnings) raised by pidpbc_pin.
+"""Exceptions (and warnings) raised by pidpbc_pin, all in this module.
 
-Every error the library raises on bad input derives from :class:`PidPbcError`, and also
-from the built-in type that fits (``ValueError``, ``FileNotFoundError``...), so callers can
-catch either. Subclasses carry structured fields and build their own message.
+Every error the library raises derives from :class:`PidPbcError`, and also from the built-in
+type that fits, so callers can catch either:
+
+- ``ValueError`` for bad input: every class here except the three below
+  (:class:`URDFFileNotFound` is a ``FileNotFoundError`` too);
+- ``RuntimeError`` for :class:`SimulationError` (a run that cannot be started or continued);
+- ``ImportError`` for :class:`MeshcatUnavailable` and :class:`ControlUnavailable` (an
+  optional package that is not installed).
+
+Every warning derives from :class:`PidPbcWarning`, a ``UserWarning``. Subclasses carry
+structured fields and build their own message. The modules that raise them re-export them
+(``pidpbc_pin.viz.meshcat.MeshcatUnavailable`` is ``pidpbc_pin.errors.MeshcatUnavailable``).
 """
 
 from __future__ import annotations
@@ -14,19 +23,33 @@ import numpy as np
 __all__ = [
     "ActuationError",
     "ConfigurationError",
+    "ControlUnavailable",
     "EquilibriumError",
     "GainError",
     "MeshNotFoundWarning",
+    "MeshWarning",
+    "MeshcatUnavailable",
+    "ModelParameterError",
     "NotInClassError",
+    "NotSelfContained",
     "PidPbcError",
+    "PidPbcWarning",
     "SimulationError",
     "TrajectoryFileError",
     "URDFError",
+    "URDFFileNotFound",
+    "UnknownModelError",
+    "UnstabilisableError",
+    "UsageError",
 ]
 
 
 class PidPbcError(Exception):
     """Base class of every error raised by pidpbc_pin."""
+
+
+class PidPbcWarning(UserWarning):
+    """Base class of every warning issued by pidpbc_pin."""
 
 
 class URDFError(PidPbcError, ValueError):
@@ -169,7 +192,7 @@ class SimulationError(PidPbcError, RuntimeError):
     """A closed-loop simulation cannot be started or run."""
 
 
-class MeshNotFoundWarning(UserWarning):
+class MeshNotFoundWarning(PidPbcWarning):
     """A visual mesh file could not be found or loaded; a primitive shape is drawn instead
     (a box with the link's principal moments of inertia, or a sphere)."""
 
@@ -186,3 +209,107 @@ class TrajectoryFileError(ConfigurationError):
         self.path = path
         self.reason = reason
         super().__init__(f"cannot read a trajectory from {path!r}: {reason}")
+
+
+# ---------------------------------------------------------------------------- loading
+class UnknownModelError(URDFError):
+    """No bundled model has this name (:func:`pidpbc_pin.load_model`).
+
+    Attributes:
+        name: the name asked for.
+        valid_names: names of the bundled models.
+    """
+
+    def __init__(self, name: str, valid_names: Sequence[str]) -> None:
+        self.name = name
+        self.valid_names = tuple(valid_names)
+        super().__init__(
+            f"unknown bundled model {name!r}; bundled models are: "
+            + ", ".join(repr(n) for n in self.valid_names)
+        )
+
+
+class ModelParameterError(PidPbcError, ValueError):
+    """A parameter of a bundled model is unknown or has an invalid value.
+
+    Attributes:
+        model: model name.
+        parameter: offending parameter name.
+        valid_parameters: names the model accepts.
+    """
+
+    def __init__(
+        self, model: str, parameter: str, reason: str, valid_parameters: Sequence[str]
+    ) -> None:
+        self.model = model
+        self.parameter = parameter
+        self.valid_parameters = tuple(valid_parameters)
+        super().__init__(
+            f"model {model!r}, parameter {parameter!r}: {reason}; parameters of {model!r} "
+            "are: " + ", ".join(self.valid_parameters)
+        )
+
+
+# ---------------------------------------------------------------------------- analysis
+class UnstabilisableError(GainError):
+    """No linear feedback stabilises the linearisation: a mode with Re >= 0 is unreachable
+    from the inputs (PBH test), or Q leaves a mode on the imaginary axis unweighted.
+
+    Attributes:
+        eigenvalue: the eigenvalue [1/s] of the offending mode.
+        states: the states that mode involves most.
+    """
+
+    def __init__(self, reason: str, eigenvalue: complex, states: tuple[str, ...]) -> None:
+        self.eigenvalue = complex(eigenvalue)
+        self.states = tuple(states)
+        super().__init__(reason)
+
+
+class ControlUnavailable(PidPbcError, ImportError):
+    """python-control cannot be imported (needed by ``Linearization.to_statespace``)."""
+
+    def __init__(self, cause: BaseException | None = None) -> None:
+        msg = (
+            "to_statespace() needs python-control: pip install 'pidpbc_pin[control]' "
+            "(or pip install control)"
+        )
+        if cause is not None:
+            msg += f" (import failed: {cause})"
+        super().__init__(msg)
+
+
+# ---------------------------------------------------------------------------- viz, MuJoCo, CLI
+class MeshcatUnavailable(PidPbcError, ImportError):
+    """meshcat (or Pinocchio's MeshCat visualiser) cannot be imported."""
+
+    def __init__(self, cause: BaseException | None = None) -> None:
+        msg = "3-D playback needs the 'meshcat' package: pip install meshcat" + (
+            f" (import failed: {cause})" if cause is not None else ""
+        )
+        super().__init__(msg)
+
+
+class NotSelfContained(PidPbcError, ValueError):
+    """A generated HTML page would fetch something from outside the file.
+
+    Attributes:
+        urls: the external references found.
+    """
+
+    def __init__(self, urls: Sequence[str]) -> None:
+        self.urls = tuple(urls)
+        shown = ", ".join(repr(u) for u in self.urls[:5])
+        more = f" and {len(self.urls) - 5} more" if len(self.urls) > 5 else ""
+        super().__init__(
+            f"the HTML animation is not self-contained: it references {shown}{more}; "
+            "only data: URIs are allowed"
+        )
+
+
+class MeshWarning(PidPbcWarning):
+    """A visual or collision mesh of the URDF could not be given to MuJoCo and was dropped."""
+
+
+class UsageError(PidPbcError, ValueError):
+    """Bad command-line arguments of the ``pidpbc`` command (exit status 2)."""

@@ -40,7 +40,7 @@ import numpy as np
 from lxml import etree
 
 from ._lazy import LazyModule
-from .errors import PidPbcError, URDFError
+from .errors import ModelParameterError, UnknownModelError, URDFError
 from .robot import Robot
 
 # yourdfpy (and trimesh with it) takes most of a second to import: only generating a URDF from
@@ -73,45 +73,6 @@ __all__ = [
 
 #: Package holding the shipped URDF files.
 URDF_PACKAGE = "pidpbc_pin.urdf"
-
-
-# ---------------------------------------------------------------------------- errors
-class UnknownModelError(URDFError):
-    """No bundled model has this name.
-
-    Attributes:
-        name: the name asked for.
-        valid_names: names of the bundled models.
-    """
-
-    def __init__(self, name: str, valid_names: Sequence[str]) -> None:
-        self.name = name
-        self.valid_names = tuple(valid_names)
-        super().__init__(
-            f"unknown bundled model {name!r}; bundled models are: "
-            + ", ".join(repr(n) for n in self.valid_names)
-        )
-
-
-class ModelParameterError(PidPbcError, ValueError):
-    """A model parameter is unknown or has an invalid value.
-
-    Attributes:
-        model: model name.
-        parameter: offending parameter name.
-        valid_parameters: names the model accepts.
-    """
-
-    def __init__(
-        self, model: str, parameter: str, reason: str, valid_parameters: Sequence[str]
-    ) -> None:
-        self.model = model
-        self.parameter = parameter
-        self.valid_parameters = tuple(valid_parameters)
-        super().__init__(
-            f"model {model!r}, parameter {parameter!r}: {reason}; parameters of {model!r} "
-            "are: " + ", ".join(self.valid_parameters)
-        )
 
 
 # ---------------------------------------------------------------------------- parameters

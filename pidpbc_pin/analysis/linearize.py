@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..controller import EQUILIBRIUM_TOLERANCE
-from ..errors import ConfigurationError, EquilibriumError, PidPbcError
+from ..errors import ConfigurationError, ControlUnavailable, EquilibriumError
 from ..robot import Robot
 
 __all__ = [
@@ -42,19 +42,6 @@ __all__ = [
     "linearize",
     "plant_derivatives",
 ]
-
-
-class ControlUnavailable(PidPbcError, ImportError):
-    """python-control cannot be imported (needed by :meth:`Linearization.to_statespace`)."""
-
-    def __init__(self, cause: BaseException | None = None) -> None:
-        msg = (
-            "to_statespace() needs python-control: pip install 'pidpbc_pin[control]' "
-            "(or pip install control)"
-        )
-        if cause is not None:
-            msg += f" (import failed: {cause})"
-        super().__init__(msg)
 
 
 def _readonly(x: Any) -> np.ndarray:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
-from ..errors import ConfigurationError, GainError
+from ..errors import ConfigurationError, GainError, UnstabilisableError
 from ..robot import Robot
 from .linearize import Linearization, linearize
 
@@ -41,21 +41,6 @@ RANK_TOLERANCE = 1e-9
 #: Relative distance to the imaginary axis under which an eigenvalue counts as on it (a
 #: defective eigenvalue, e.g. a double integrator's 0, is computed only to ~sqrt(eps)).
 AXIS_TOLERANCE = 1e-6
-
-
-class UnstabilisableError(GainError):
-    """No linear feedback stabilises the linearisation: a mode with Re >= 0 is unreachable
-    from the inputs (PBH test), or Q leaves a mode on the imaginary axis unweighted.
-
-    Attributes:
-        eigenvalue: the eigenvalue [1/s] of the offending mode.
-        states: the states that mode involves most.
-    """
-
-    def __init__(self, reason: str, eigenvalue: complex, states: tuple[str, ...]) -> None:
-        self.eigenvalue = complex(eigenvalue)
-        self.states = tuple(states)
-        super().__init__(reason)
 
 
 def _fmt(z: complex) -> str:

@@ -53,7 +53,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigurationError, SimulationError, URDFError
+from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
 from .closed_loop import ClosedLoop, NonFinite, Stop
 from .sampled import _Ticker, _ticks
 
@@ -65,10 +65,6 @@ _COMPILER = (
     '<compiler angle="radian" discardvisual="false" fusestatic="false" '
     'inertiafromgeom="false" strippath="false" balanceinertia="false"/>'
 )
-
-
-class MeshWarning(UserWarning):
-    """A visual or collision mesh of the URDF could not be given to MuJoCo and was dropped."""
 
 
 def _import_mujoco() -> Any:

@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigurationError, PidPbcError
+from ..errors import ConfigurationError, MeshcatUnavailable, NotSelfContained, PidPbcError
 
 __all__ = [
     "CameraView",
@@ -55,33 +55,6 @@ __all__ = [
 
 #: Node under which the robot's geometry is placed in the viewer.
 ROOT_NODE = "pinocchio"
-
-
-class MeshcatUnavailable(PidPbcError, ImportError):
-    """meshcat (or Pinocchio's MeshCat visualiser) cannot be imported."""
-
-    def __init__(self, cause: BaseException | None = None) -> None:
-        msg = "3-D playback needs the 'meshcat' package: pip install meshcat" + (
-            f" (import failed: {cause})" if cause is not None else ""
-        )
-        super().__init__(msg)
-
-
-class NotSelfContained(PidPbcError, ValueError):
-    """A generated HTML page would fetch something from outside the file.
-
-    Attributes:
-        urls: the external references found.
-    """
-
-    def __init__(self, urls: Sequence[str]) -> None:
-        self.urls = tuple(urls)
-        shown = ", ".join(repr(u) for u in self.urls[:5])
-        more = f" and {len(self.urls) - 5} more" if len(self.urls) > 5 else ""
-        super().__init__(
-            f"the HTML animation is not self-contained: it references {shown}{more}; "
-            "only data: URIs are allowed"
-        )
 
 
 @contextlib.contextmanager
