@@ -34,7 +34,7 @@ import pidpbc_pin as pp
 DT = 0.01  #: control period [s]
 SUBSTEPS = 10  #: plant steps per control period
 TORQUE_LIMIT = 6.0  #: cart force limit [N]
-GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)  # Sec. 6.2
+GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 
 
 class PinocchioPlant:

@@ -6,7 +6,7 @@
     pidpbc check URDF --all-actuations [--max-actuated K] [--samples N] [--seed S] [--json]
     pidpbc tune URDF [--actuated J ...] --q-star Q [Q ...] [--domain J=LO:HI ...] \\
         [--objective decay|region] [--samples N] [--seed S] [--json]
-    pidpbc simulate URDF --actuated J [J ...] --gains ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1 \\
+    pidpbc simulate URDF --actuated J [J ...] --gains ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. \\
         --q-star Q [Q ...] (or: --q-star nearest) --q0 Q [Q ...] --t-final T --out DIR \\
         [--tol RTOL] [--equilibrium-tol RTOL]
     pidpbc demo [--out DIR]
@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import sys
 import time
@@ -352,34 +353,31 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The paper's Sec. 6.2 example end to end, on the bundled inclined cart-pendulum."""
     from .assumptions import check_assumptions
-    from .controller import PIDPBC, Gains
-    from .models import load_model
-    from .simulation import simulate
+    from .scenarios import SEC_6_2
 
     out = _output_dir(args.out)
-    robot = load_model("cart_pendulum_incline")
+    robot = SEC_6_2.robot()
     print("== Assumption report (Romero et al. 2018, A1-A4, A6, A8, A9)")
     print(check_assumptions(robot, samples=args.samples, seed=0))
-    gains = Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-    q0 = np.array([np.deg2rad(20.0), -0.6])
-    q_star = np.array([0.0, 0.0])
-    setpoints = [(5.0, np.array([0.0, -0.3]))]
-    print("\n== Sec. 6.2: gains ke = 5, ka = 50, ku = -500, KP = 1, KI = 2, KD = 0.1;")
-    print("   q(0) = (20 deg, -0.6 m); q_a* = 0 m on (0, 5) s, -0.3 m on (5, 10) s")
+    sc = SEC_6_2
+    g = sc.gains
+    print(f"\n== Sec. 6.2: gains ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}, KP = {g.KP:g}, "
+          f"KI = {g.KI:g}, KD = {g.KD:g};")
+    (t_s, q_s), = sc.setpoints
+    print(f"   q(0) = ({math.degrees(sc.q0[0]):g} deg, {sc.q0[1]:g} m); q_a* = {sc.q_star[1]:g} m "
+          f"on (0, {t_s:g}) s, {q_s[1]:g} m on ({t_s:g}, {sc.t_final:g}) s")
     status = EXIT_OK
     for cancel, stem in ((False, "demo_prop4"), (True, "demo_prop3")):
-        ctrl = PIDPBC(robot, gains, q_star, cancel_potential=cancel)
+        ctrl = sc.controller(robot, cancel_potential=cancel)
         if cancel is False:
-            op = ctrl.check_gains(samples=args.samples,
-                                  domain={"pendulum": (-0.3, 0.9)})
+            op = ctrl.check_gains(samples=args.samples, domain=dict(sc.operating_range))
             print()
             print(op)
         label = (
             "without cancellation of V_a (Prop. 4)" if not cancel else "with cancellation (Prop. 3)"
         )
         t0 = time.perf_counter()
-        traj = simulate(ctrl, q0, None, t_final=10.0, setpoints=setpoints,
-                        progress=_Progress(f"simulate {stem}", not args.quiet))
+        traj = sc.simulate(ctrl, progress=_Progress(f"simulate {stem}", not args.quiet))
         wall = time.perf_counter() - t0
         print(f"\n-- {label}: {traj.status} (wall time {wall:.2f} s)")
         seg = traj.segments()

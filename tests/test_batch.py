@@ -21,7 +21,7 @@ import pidpbc_pin as pp
 from pidpbc_pin import batch as batch_module
 from pidpbc_pin.errors import ConfigurationError
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 #: short runs: the point is equality and bookkeeping, not the motion
 SHORT = {"t_final": 1.5, "n_out": 7}
 

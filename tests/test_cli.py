@@ -25,8 +25,8 @@ import pidpbc_pin as pp
 from pidpbc_pin import cli
 from pidpbc_pin.simulation import Trajectory
 
-PAPER_GAINS = "ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1"
-Q0_PAPER = ("0.3490658503988659", "-0.6")  # (20 deg, -0.6 m), Sec. 6.2
+PAPER_GAINS = pp.SEC_6_2.cli_gains()  # Sec. 6.2
+Q0_PAPER = tuple(map(repr, pp.SEC_6_2.q0))  # (20 deg, -0.6 m)
 #: The CLI's trajectory must be the API's bit for bit (same calls, same defaults).
 TOL_SAME_RUN = 1e-12
 

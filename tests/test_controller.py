@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 
 import pidpbc_pin as pp
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 # Sec. 6.2 parameters (the bundled model's defaults)
 m_p, M_c, ell, psi, g0 = 0.14, 0.44, 0.215, np.deg2rad(20.0), 9.81
 

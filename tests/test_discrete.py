@@ -23,7 +23,7 @@ import pidpbc_pin as pp
 from pidpbc_pin.discrete import DiscretePIDPBC
 from pidpbc_pin.errors import ConfigurationError, EquilibriumError, GainError
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 Q0 = np.array([math.radians(20.0), -0.6])
 T = 0.01
@@ -72,7 +72,7 @@ CASES = {
     "exact": dict(model="cart_pendulum_incline", gains=PAPER_GAINS, q0=Q0,
                   setpoints=[(0.705, [0.0, -0.3])], kw={}),
     "filtered": dict(model="cart_pendulum_incline",
-                     gains=pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.0),
+                     gains=PAPER_GAINS.replace(KD=0.0),
                      q0=Q0, setpoints=[], kw={"derivative": "filtered",
                                               "derivative_filter": (20.0, 20.0)}),
     "no_cancellation": dict(model="cart_pendulum_incline", gains=PAPER_GAINS, q0=Q0,

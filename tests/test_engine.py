@@ -18,7 +18,7 @@ import pidpbc_pin as pp
 from pidpbc_pin.errors import ConfigurationError
 from pidpbc_pin.simulation import Controller, check_controller
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 Q0 = np.array([math.radians(20.0), -0.6])
 
 #: energy balance E(t) - E(0) + int qdot^T D qdot dt, relative to E's swing (rtol 1e-10 run)

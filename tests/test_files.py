@@ -182,8 +182,7 @@ def test_unwritable_folder(tmp_path):
 @pytest.fixture(scope="module")
 def traj():
     robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
-                     np.zeros(2))
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
     return pp.simulate(ctrl, [0.2, -0.3], t_final=0.5, n_out=21)
 
 
@@ -274,7 +273,7 @@ def test_ctrl_c_ends_pidpbc_simulate_with_130_and_one_line(tmp_path):
     import pty
 
     out = tmp_path / "out"
-    argv = ["simulate", "cart_pendulum_incline", "--gains", "ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1",
+    argv = ["simulate", "cart_pendulum_incline", "--gains", pp.SEC_6_2.cli_gains(),
             "--q-star", "0", "0", "--q0", "0.3", "-0.6", "--t-final", "10000", "--out", str(out)]
     master, slave = pty.openpty()
     proc = subprocess.Popen(
@@ -318,7 +317,7 @@ def test_simulate_writes_data_first_and_reports_a_missing_mesh_on_one_line(tmp_p
     out = tmp_path / "o"
     code = subprocess.run(
         [sys.executable, "-m", "pidpbc_pin.cli", "simulate", str(urdf), "--actuated", "cart",
-         "--gains", "ke=5,ka=50,ku=-500,KP=1,KI=2,KD=0.1", "--q-star", "0", "0", "--q0", "0.1",
+         "--gains", pp.SEC_6_2.cli_gains(), "--q-star", "0", "0", "--q0", "0.1",
          "0", "--t-final", "0.2", "--quiet", "--out", str(out)],
         capture_output=True, text=True, timeout=300,
     )

@@ -31,7 +31,7 @@ TOL_ROOTS = 1e-8
 #: |f(x*)| at the equilibrium of a closed loop
 TOL_EQUILIBRIUM = 1e-12
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 GAINS = {
     "cart_pendulum_incline": PAPER_GAINS,
     "overhead_crane": pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),

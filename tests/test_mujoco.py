@@ -29,7 +29,7 @@ from pidpbc_pin.simulation.mujoco import (  # noqa: E402
     simulate_mujoco,
 )
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 Q0_CART = np.array([math.radians(20.0), -0.6])
 Q0_CRANE = np.array([0.3, -0.2, -0.5, 0.4])

@@ -115,8 +115,7 @@ _FIRST_TORQUE = (
     "import numpy as np, pidpbc_pin as pp\n"
     "from pidpbc_pin import _kernels\n"
     "robot = pp.load_model('cart_pendulum_incline')\n"
-    "ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),"
-    " np.zeros(2))\n"
+    "ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))\n"
     "tau = ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])\n"
 )
 
@@ -167,8 +166,7 @@ def test_without_a_writable_cache_the_kernel_is_compiled_anyway_with_a_warning()
     have, cache_path, tau0 = result.split()
     assert (have, cache_path) == ("True", "None")
     robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
-                     np.zeros(2))
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
     assert float(tau0) == float(ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])[0])
 
 
@@ -188,8 +186,7 @@ def test_without_numba_the_numpy_path_serves_with_a_warning():
     assert warned == "warned: True"
     have, tau_numpy = result.split()
     robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
-                     np.zeros(2))
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
     tau = ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])  # compiled in this process
     assert have == "False"
     assert float(tau_numpy) == pytest.approx(float(tau[0]), rel=1e-10, abs=1e-10)

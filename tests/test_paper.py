@@ -23,9 +23,8 @@ import pytest
 
 import pidpbc_pin as pp
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-Q0 = np.array([math.radians(20.0), -0.6])  # (pendulum [rad], cart [m])
-SCHEDULE = [(5.0, [-0.3])]  # q_a* = -0.3 m from t = 5 s
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
+Q0 = np.array(pp.SEC_6_2.q0)  # (pendulum [rad], cart [m]) = (20 deg, -0.6 m)
 
 #: |q(10 s) - q*| for the paper's gains [rad], [m] (the decay is exponential; measured ~7e-6).
 TOL_FINAL_NOMINAL = 1e-4
@@ -48,9 +47,9 @@ def _operating_domain(traj):
 
 
 def _sec62(robot, gains=PAPER_GAINS, cancel=True, **kw):
-    ctrl = pp.PIDPBC(robot, gains, np.zeros(2), cancel_potential=cancel)
+    ctrl = pp.SEC_6_2.controller(robot, gains, cancel_potential=cancel)
     kw.setdefault("n_out", 201)
-    return pp.simulate(ctrl, Q0, t_final=10.0, setpoints=SCHEDULE, **kw)
+    return pp.SEC_6_2.simulate(ctrl, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +98,8 @@ def test_sec62_records_the_signals_of_figs_3_to_11(runs):
     np.testing.assert_allclose(tr.u[:, 0], tr.tau[:, 0] - grad_Va, rtol=0, atol=1e-9)
     # K(q_u) against the closed form of Sec. 6.2 with the sign of its k_u term corrected
     # (eq. bark0 gives +k_u; the printed -k_u is a typo, see docs/paper-notes.md)
-    m, M, ke, ka, ku, KD = p.pendulum_mass, p.cart_mass, 5.0, 50.0, -500.0, 0.1
+    m, M = p.pendulum_mass, p.cart_mass
+    ke, ka, ku, KD = (getattr(PAPER_GAINS, k) for k in ("ke", "ka", "ku", "KD"))
     d = tr.q[:, 0] - p.incline
     K_closed = (ku * KD * m * np.cos(d) ** 2 / ((M + m) * (M + m * np.sin(d) ** 2))
                 + ke + ka * KD / (M + m))

@@ -14,7 +14,7 @@ from scipy.integrate import solve_ivp
 import pidpbc_pin as pp
 from pidpbc_pin.analysis.region import SEGMENT_POINTS, _Bank, _segment_potential
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 
 #: |q(t_final) - q*| [rad], [m] for runs started inside a certified region.

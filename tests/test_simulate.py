@@ -20,7 +20,7 @@ from pidpbc_pin.errors import ConfigurationError, SimulationError
 from pidpbc_pin.models import CartPendulumInclineParams
 from pidpbc_pin.simulation import Trajectory
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 Q0 = np.array([math.radians(20.0), -0.6])  # (pendulum [rad], cart [m]), Sec. 6.2
 #: gains for the overhead crane that pass check_gains (A5, A7) on its default domain
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)

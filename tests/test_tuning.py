@@ -12,7 +12,7 @@ import pidpbc_pin as pp
 from pidpbc_pin import cli
 from pidpbc_pin.analysis.tuning import gains_text
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 SEC62_DOMAIN = {"pendulum": (-0.3, 0.9)}  # where the paper's gains pass A5 and A7 (demo)
 
 #: Domains of the upright pendulums (the whole circle cannot satisfy A5/A7: see

@@ -356,7 +356,7 @@ def test_save_figure_writes_png_of_the_requested_size(traj, tmp_path):
 
 
 def test_plots_work_on_a_real_simulation(incline):
-    gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+    gains = pp.SEC_6_2.gains
     ctrl = pp.PIDPBC(incline, gains, np.zeros(2), cancel_potential=False)
     traj = pp.simulate(
         ctrl, np.array([np.deg2rad(20.0), -0.6]), t_final=1.0, setpoints=[(0.5, [0.0, -0.3])]

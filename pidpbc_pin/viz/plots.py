@@ -29,11 +29,18 @@ import os
 import sys
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure, FigureBase, SubFigure
+
+    from ..protocols import TrajectoryLike
+    from ..robot import Robot
 
 __all__ = [
     "plot_input",
@@ -50,12 +57,18 @@ _DEG = 180.0 / math.pi
 _QUANTITIES = ("positions", "velocities", "input", "lyapunov")
 
 
-def _figure(width: float, height: float) -> Any:
+def _figure(width: float, height: float) -> Figure:
     """A pyplot-free Figure [inches] with constrained layout, shown by notebooks."""
     from matplotlib.figure import Figure
 
     _register_notebook_display()
     return Figure(figsize=(width, height), layout="constrained")
+
+
+def _subfigures(fig: Figure, ncol: int) -> list[SubFigure]:
+    """``ncol`` side-by-side sub-figures of ``fig``."""
+    subs = fig.subfigures(1, ncol)
+    return list(subs) if isinstance(subs, np.ndarray) else [subs]
 
 
 def _register_notebook_display() -> None:
@@ -110,7 +123,7 @@ class _Layout:
         return self.kinds[i] in _ANGULAR
 
 
-def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
+def _array(traj: TrajectoryLike, field: str, ndim: int) -> np.ndarray | None:
     value = getattr(traj, field, None)
     if value is None:
         return None
@@ -127,7 +140,7 @@ def _array(traj: Any, field: str, ndim: int) -> np.ndarray | None:
     return arr
 
 
-def _layout(traj: Any, robot: Any = None) -> _Layout:
+def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
     from ..robot import Robot
 
     if robot is not None and not isinstance(robot, Robot):
@@ -199,13 +212,13 @@ def _check_angles(angles: str) -> None:
 
 @dataclass(frozen=True)
 class _Item:
-    traj: Any
+    traj: TrajectoryLike
     label: str | None
-    color: str | None
+    color: str | tuple[float, ...] | None
 
 
 def _items(
-    trajs: Sequence[Any], labels: Sequence[str] | None, robot: Any = None
+    trajs: Sequence[TrajectoryLike], labels: Sequence[str] | None, robot: Robot | None = None
 ) -> tuple[list[_Item], _Layout]:
     if isinstance(trajs, (str, bytes)) or not isinstance(trajs, Iterable):
         raise ConfigurationError(
@@ -248,7 +261,7 @@ def _items(
     return [_Item(tr, lb, c) for tr, lb, c in zip(trajs, names, colors, strict=False)], layout
 
 
-def _switch_indices(traj: Any) -> np.ndarray:
+def _switch_indices(traj: TrajectoryLike) -> np.ndarray:
     """Indices k such that the set point changes between samples k and k+1."""
     q_star = _array(traj, "q_star", 2)
     if q_star is None or q_star.shape[0] < 2:
@@ -256,10 +269,13 @@ def _switch_indices(traj: Any) -> np.ndarray:
     return np.flatnonzero(np.any(np.diff(q_star, axis=0) != 0.0, axis=1))
 
 
-def _draw_setpoints(ax: Any, items: list[_Item], i: int, scale: float) -> None:
+def _draw_setpoints(ax: Axes, items: list[_Item], i: int, scale: float) -> None:
     """Dashed step lines of q*_i(t); one black line when every trajectory shares it."""
-    stars = [(it, _array(it.traj, "q_star", 2)) for it in items]
-    stars = [(it, qs) for it, qs in stars if qs is not None]
+    stars: list[tuple[_Item, np.ndarray]] = []
+    for it in items:
+        qs = _array(it.traj, "q_star", 2)
+        if qs is not None:
+            stars.append((it, qs))
     if not stars:
         return
     first = stars[0][1]
@@ -283,7 +299,11 @@ def _draw_setpoints(ax: Any, items: list[_Item], i: int, scale: float) -> None:
 
 
 def _finish(
-    axes: Sequence[Any], items: list[_Item], title: str | None, fig: Any, legend: bool = True
+    axes: Sequence[Axes],
+    items: list[_Item],
+    title: str | None,
+    fig: FigureBase,
+    legend: bool = True,
 ) -> None:
     for ax in axes:
         ax.grid(True, alpha=0.3)
@@ -295,7 +315,7 @@ def _finish(
         fig.suptitle(title)
 
 
-def _sweep_legend(fig: Any, ax: Any, count: int, below: bool = False) -> None:
+def _sweep_legend(fig: FigureBase, ax: Axes, count: int, below: bool = False) -> None:
     """One legend entry per trajectory, above the figure (below it when a title takes the
     top), from the lines of ``ax``."""
     handles = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
@@ -309,7 +329,9 @@ def _sweep_legend(fig: Any, ax: Any, count: int, below: bool = False) -> None:
 
 
 # --------------------------------------------------------------------------- drawers
-def _draw_positions(fig: Any, items: list[_Item], layout: _Layout, angles: str) -> list[Any]:
+def _draw_positions(
+    fig: FigureBase, items: list[_Item], layout: _Layout, angles: str
+) -> list[Axes]:
     axes = fig.subplots(layout.n, 1, sharex=True, squeeze=False)[:, 0]
     for i, ax in enumerate(axes):
         unit, scale = _position_unit(layout, i, angles)
@@ -327,7 +349,9 @@ def _draw_positions(fig: Any, items: list[_Item], layout: _Layout, angles: str) 
     return list(axes)
 
 
-def _draw_velocities(fig: Any, items: list[_Item], layout: _Layout, angles: str) -> list[Any]:
+def _draw_velocities(
+    fig: FigureBase, items: list[_Item], layout: _Layout, angles: str
+) -> list[Axes]:
     axes = fig.subplots(layout.n, 1, sharex=True, squeeze=False)[:, 0]
     for i, ax in enumerate(axes):
         unit, scale = _velocity_unit(layout, i, angles)
@@ -345,7 +369,7 @@ def _draw_velocities(fig: Any, items: list[_Item], layout: _Layout, angles: str)
     return list(axes)
 
 
-def _gain_series(traj: Any, m: int) -> tuple[np.ndarray, str]:
+def _gain_series(traj: TrajectoryLike, m: int) -> tuple[np.ndarray, str]:
     """K(q_u(t)) for m = 1, det K(q_u(t)) for m > 1, with its axis label."""
     K = getattr(traj, "K", None)
     if m == 1 and K is not None:
@@ -359,11 +383,11 @@ def _gain_series(traj: Any, m: int) -> tuple[np.ndarray, str]:
     return np.asarray(det, dtype=float).reshape(-1), r"$\det K(q_u)$"
 
 
-def _has_gain(traj: Any) -> bool:
+def _has_gain(traj: TrajectoryLike) -> bool:
     return getattr(traj, "K", None) is not None or getattr(traj, "det_K", None) is not None
 
 
-def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -> list[Any]:
+def _draw_input(fig: FigureBase, items: list[_Item], layout: _Layout, show_tau: bool) -> list[Axes]:
     # A controller other than the PID-PBC records no u and no K: tau alone is drawn.
     gain = any(_has_gain(it.traj) for it in items)
     axes = fig.subplots(layout.m + int(gain), 1, sharex=True, squeeze=False)[:, 0]
@@ -378,8 +402,9 @@ def _draw_input(fig: Any, items: list[_Item], layout: _Layout, show_tau: bool) -
                 u = _array(it.traj, "tau", 2)
                 if u is None:
                     raise ConfigurationError("the trajectory has neither u nor tau")
-                ax.plot(t, u[:, j], color=it.color, label=it.label or rf"$\tau{sub}$",
-                        gid=f"tau[{j}]")
+                ax.plot(
+                    t, u[:, j], color=it.color, label=it.label or rf"$\tau{sub}$", gid=f"tau[{j}]"
+                )
                 continue
             ax.plot(t, u[:, j], color=it.color, label=it.label or f"$u{sub}$", gid=f"u[{j}]")
             tau = _array(it.traj, "tau", 2)
@@ -447,12 +472,14 @@ def _rises(t: np.ndarray, x: np.ndarray, switches: np.ndarray, rtol: float, atol
     return _Rise(rising, float(dx[k]), float(t[k + 1]), tol)
 
 
-def _controller_lyapunov(traj: Any) -> np.ndarray | None:
+def _controller_lyapunov(traj: TrajectoryLike) -> np.ndarray | None:
     """V(q, qdot) of the set point in force at each sample, from the controller's own
     ``lyapunov(q, v)`` (e.g. the LQR's quadratic one), for a trajectory without H_d and U;
     ``None`` when the controller has none."""
     ctrl = getattr(traj, "controller", None)
-    if getattr(ctrl, "lyapunov", None) is None or getattr(traj, "q_star", None) is None:
+    if ctrl is None or getattr(ctrl, "lyapunov", None) is None:
+        return None
+    if getattr(traj, "q_star", None) is None:
         return None
     q, v, q_star = (np.asarray(getattr(traj, f), dtype=float) for f in ("q", "v", "q_star"))
     out = np.empty(len(q))
@@ -464,7 +491,7 @@ def _controller_lyapunov(traj: Any) -> np.ndarray | None:
     return out
 
 
-def _lyapunov_series(traj: Any) -> list[tuple[str, np.ndarray, str, str]]:
+def _lyapunov_series(traj: TrajectoryLike) -> list[tuple[str, np.ndarray, str, str]]:
     """(field, values, line style, symbol) of the Lyapunov-type signals of a trajectory:
     H_d and U of the PID-PBC, else V of the controller's ``lyapunov``."""
     out = []
@@ -480,8 +507,8 @@ def _lyapunov_series(traj: Any) -> list[tuple[str, np.ndarray, str, str]]:
 
 
 def _draw_lyapunov(
-    fig: Any, items: list[_Item], rtol: float, atol: float, annotate: bool = True
-) -> list[Any]:
+    fig: FigureBase, items: list[_Item], rtol: float, atol: float, annotate: bool = True
+) -> list[Axes]:
     ax = fig.subplots(1, 1)
     notes = []
     only_v = True
@@ -542,8 +569,12 @@ def _draw_lyapunov(
 
 # --------------------------------------------------------------------------- public API
 def plot_positions(
-    traj: Any, *, angles: str = "rad", title: str | None = None, robot: Any = None
-) -> Any:
+    traj: TrajectoryLike,
+    *,
+    angles: str = "rad",
+    title: str | None = None,
+    robot: Robot | None = None,
+) -> Figure:
     """Positions q(t), one axes per coordinate, set points q*(t) dashed (Figs. 3, 6, 9).
 
     Args:
@@ -567,8 +598,12 @@ def plot_positions(
 
 
 def plot_velocities(
-    traj: Any, *, angles: str = "rad", title: str | None = None, robot: Any = None
-) -> Any:
+    traj: TrajectoryLike,
+    *,
+    angles: str = "rad",
+    title: str | None = None,
+    robot: Robot | None = None,
+) -> Figure:
     """Velocities qdot(t) [rad/s] or [m/s], one axes per coordinate (Figs. 4, 7, 10).
 
     Args:
@@ -587,8 +622,12 @@ def plot_velocities(
 
 
 def plot_input(
-    traj: Any, *, show_tau: bool = False, title: str | None = None, robot: Any = None
-) -> Any:
+    traj: TrajectoryLike,
+    *,
+    show_tau: bool = False,
+    title: str | None = None,
+    robot: Robot | None = None,
+) -> Figure:
     """Input u(t) and the nonlinear gain K(q_u(t)) of eq. (bark0) (Figs. 5, 8, 11).
 
     One axes per actuated coordinate with u_j [N] (prismatic) or [N m] (revolute), then one
@@ -611,13 +650,13 @@ def plot_input(
 
 
 def plot_lyapunov(
-    traj: Any,
+    traj: TrajectoryLike,
     *,
     rtol: float = 1e-6,
     atol: float = 1e-9,
     title: str | None = None,
-    robot: Any = None,
-) -> Any:
+    robot: Robot | None = None,
+) -> Figure:
     """H_d(t) and U(t) [J], which the theory says never increase (eq. dotu, uequhd).
 
     For a controller without them (e.g. :class:`~pidpbc_pin.LQR`), V(t) of its own
@@ -652,14 +691,14 @@ def plot_lyapunov(
 
 
 def plot_trajectory(
-    traj: Any,
+    traj: TrajectoryLike,
     *,
     angles: str = "rad",
     show_tau: bool = False,
     lyapunov: bool = True,
     title: str | None = None,
-    robot: Any = None,
-) -> Any:
+    robot: Robot | None = None,
+) -> Figure:
     """Everything in one figure: positions, velocities, input and K, and H_d, U.
 
     Args:
@@ -676,7 +715,7 @@ def plot_trajectory(
     ncol = 4 if has_lyap else 3
     rows = max(layout.n, layout.m + 1)
     fig = _figure(4.2 * ncol, 1.0 + 1.7 * rows)
-    subs = fig.subfigures(1, ncol)
+    subs = _subfigures(fig, ncol)
     for sub, axes in (
         (subs[0], _draw_positions(subs[0], items, layout, angles)),
         (subs[1], _draw_velocities(subs[1], items, layout, angles)),
@@ -692,14 +731,14 @@ def plot_trajectory(
 
 
 def plot_sweep(
-    trajs: Sequence[Any],
+    trajs: Sequence[TrajectoryLike],
     labels: Sequence[str] | None = None,
     *,
     quantity: str = "all",
     angles: str = "rad",
     title: str | None = None,
-    robot: Any = None,
-) -> Any:
+    robot: Robot | None = None,
+) -> Figure:
     """Overlay several trajectories, e.g. a gain sweep as in Figs. 3-11 of the paper.
 
     Args:
@@ -725,7 +764,7 @@ def plot_sweep(
     if quantity == "all":
         rows = max(layout.n, layout.m + 1)
         fig = _figure(12.6, 1.4 + 1.7 * rows)
-        subs = fig.subfigures(1, 3)
+        subs = _subfigures(fig, 3)
         first = _draw_positions(subs[0], items, layout, angles)
         _finish(first, items, None, subs[0], legend=False)
         _finish(_draw_velocities(subs[1], items, layout, angles), items, None, subs[1], False)
@@ -751,7 +790,9 @@ def plot_sweep(
     return fig
 
 
-def save_figure(fig: Any, path: str | os.PathLike[str], *, dpi: float = 150, **kwargs: Any) -> str:
+def save_figure(
+    fig: Figure, path: str | os.PathLike[str], *, dpi: float = 150, **kwargs: Any
+) -> str:
     """Write a figure to ``path`` (format from the suffix: .png, .pdf, .svg...).
 
     Creates missing parent folders. The image is ``figsize * dpi`` pixels, e.g. 7 x 3.6 in
@@ -799,9 +840,7 @@ def save_figure(fig: Any, path: str | os.PathLike[str], *, dpi: float = 150, **k
 
 def _check_dpi(dpi: Any) -> float:
     if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)):
-        raise ConfigurationError(
-            f"dpi must be a positive number, got {type(dpi).__name__} {dpi!r}"
-        )
+        raise ConfigurationError(f"dpi must be a positive number, got {type(dpi).__name__} {dpi!r}")
     if not 1 <= dpi <= 10_000:  # also refuses NaN
         raise ConfigurationError(f"dpi must be in [1, 10000], got {dpi!r}")
     return float(dpi)

@@ -1,0 +1,88 @@
+"""Typed contracts between the rooms: what the viz, the batch layer and the engine read of a
+robot and of a trajectory.
+
+:class:`~pidpbc_pin.robot.Robot` and :class:`~pidpbc_pin.simulation.Trajectory` satisfy
+them. :class:`TrajectoryLike` is all the plots and the 3-D playback need of a motion, so a
+trajectory recorded on hardware (any object with ``t`` and ``q``) plots like a simulated
+one; where the kinematics are needed (playback, camera fitting) a
+:class:`~pidpbc_pin.robot.Robot` itself is asked for. The
+controller's contract is :class:`pidpbc_pin.simulation.Controller`. All arrays are NumPy
+float64, coordinates in the paper's order q = (q_u, q_a).
+
+The protocols are ``runtime_checkable``: ``isinstance(x, TrajectoryLike)`` checks that the
+members exist (not their types).
+
+>>> import pidpbc_pin as pp
+>>> from pidpbc_pin.protocols import RobotLike
+>>> isinstance(pp.load_model("cart_pendulum_incline"), RobotLike)
+True
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["ArrayLike", "RobotLike", "TrajectoryLike"]
+
+
+@runtime_checkable
+class RobotLike(Protocol):
+    """Sizes and names of a robot: what the plots, the batch tables and the engine's
+    bookkeeping read.
+
+    Attributes:
+        name: the robot's name.
+        n: number of degrees of freedom (coordinates).
+        s: number of unactuated coordinates q_u.
+        m: number of actuated coordinates q_a (n = s + m).
+        coordinate_names: joint name of each coordinate, (n,), in (q_u, q_a) order.
+        actuated_joints: the m actuated joints, in the order of q_a.
+        joint_kinds: ``"revolute"``, ``"continuous"`` or ``"prismatic"`` per coordinate,
+            which says whether it is an angle [rad] or a length [m].
+    """
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def n(self) -> int: ...
+
+    @property
+    def s(self) -> int: ...
+
+    @property
+    def m(self) -> int: ...
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]: ...
+
+    @property
+    def actuated_joints(self) -> tuple[str, ...]: ...
+
+    @property
+    def joint_kinds(self) -> tuple[str, ...]: ...
+
+
+@runtime_checkable
+class TrajectoryLike(Protocol):
+    """A sampled motion: what the plots and the playback read of a trajectory.
+
+    Only ``t`` and ``q`` are required. The other signals are read with ``getattr`` where a
+    plot shows them and may be absent or ``None``: ``v`` (N, n) [rad/s or m/s], ``u`` or
+    ``tau`` (N, m) [N or N m], ``K`` (N, m, m), ``H_d`` and ``U`` (N,) [J], ``q_star``
+    (N, n), ``coordinate_names`` (n,), ``status``, ``robot_name``, and ``controller`` (whose
+    ``robot`` and ``lyapunov`` are used when present).
+
+    Attributes:
+        t: sample times [s], (N,), non-decreasing (a set-point change repeats an instant).
+        q: configurations [rad or m], (N, n), in (q_u, q_a) order.
+    """
+
+    @property
+    def t(self) -> np.ndarray: ...
+
+    @property
+    def q(self) -> np.ndarray: ...
