@@ -22,10 +22,18 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
-from typing import IO, Any
+from collections.abc import Callable, Iterator
+from typing import IO, TYPE_CHECKING, Any, TypeAlias
 
 from .errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from numpy.lib.npyio import NpzFile
+
+    from .errors import TrajectoryFileError
+
+#: A file path as the writers and readers take it (anything else is refused at run time).
+StrPath: TypeAlias = "str | os.PathLike[str]"
 
 __all__ = ["atomic_path", "atomic_write", "check_output_path", "read_npz"]
 
@@ -53,9 +61,7 @@ def _permissions(target: str) -> int:
         return 0o666 & ~_umask()
 
 
-def check_output_path(
-    path: Any, argument: str = "path", *, create_parents: bool = False
-) -> str:
+def check_output_path(path: object, argument: str = "path", *, create_parents: bool = False) -> str:
     """Validate a file path to be written; returns it as a string.
 
     Args:
@@ -109,7 +115,7 @@ def check_output_path(
 
 @contextlib.contextmanager
 def atomic_write(
-    path: Any,
+    path: StrPath,
     mode: str = "w",
     *,
     argument: str = "path",
@@ -175,7 +181,7 @@ def atomic_write(
 
 @contextlib.contextmanager
 def atomic_path(
-    path: Any, *, argument: str = "path", create_parents: bool = False
+    path: StrPath, *, argument: str = "path", create_parents: bool = False
 ) -> Iterator[str]:
     """A temporary path beside ``path`` (same suffix) for writers that insist on a file name;
     renamed onto ``path`` when the block succeeds, removed when it fails.
@@ -208,8 +214,8 @@ def atomic_path(
 
 @contextlib.contextmanager
 def read_npz(
-    path: Any, argument: str = "path", *, required: tuple[str, ...] = ()
-) -> Iterator[tuple[Any, Any]]:
+    path: StrPath, argument: str = "path", *, required: tuple[str, ...] = ()
+) -> Iterator[tuple[NpzFile, Callable[[str], TrajectoryFileError]]]:
     """Open an ``.npz`` archive for reading: ``(archive, fail)``, where ``fail(reason)``
     builds the :class:`~pidpbc_pin.errors.TrajectoryFileError` to raise.
 

@@ -31,12 +31,19 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
 
 from .errors import GainError, NotInClassError, PidPbcError
 from .errors import UsageError as _Usage
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .controller import Gains
+    from .robot import Robot
+    from .simulation import Trajectory
 
 __all__ = ["main"]
 
@@ -46,7 +53,7 @@ EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> Any:  # exit code 2 with a one-line message
+    def error(self, message: str) -> NoReturn:  # exit code 2 with a one-line message
         self.print_usage(sys.stderr)
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
@@ -81,7 +88,7 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
+def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Robot:
     from . import models
     from .robot import Robot
 
@@ -90,7 +97,10 @@ def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Any:
         robot = models.load_model(urdf)
         if actuated and tuple(actuated) != robot.actuated_joints:
             robot = Robot.from_urdf(
-                robot.urdf_xml, actuated, gravity=robot.gravity, springs=robot.springs,
+                robot.urdf_xml or models.urdf_path(urdf).read_text(),
+                actuated,
+                gravity=robot.gravity,
+                springs=robot.springs,
                 name=robot.name,
             )
         return robot
@@ -120,7 +130,7 @@ def _output_dir(path: str) -> Path:
     return out
 
 
-def _parse_gains(text: str) -> Any:
+def _parse_gains(text: str) -> Gains:
     from .controller import Gains
 
     values: dict[str, float] = {}
@@ -146,7 +156,9 @@ def _parse_gains(text: str) -> Any:
     return Gains(**values)
 
 
-def _vector(values: Sequence[float] | None, n: int, what: str, default: Any = None) -> np.ndarray:
+def _vector(
+    values: Sequence[float] | None, n: int, what: str, default: ArrayLike | None = None
+) -> np.ndarray:
     if values is None:
         if default is None:
             raise _Usage(f"{what} is required ({n} numbers)")
@@ -157,7 +169,7 @@ def _vector(values: Sequence[float] | None, n: int, what: str, default: Any = No
     return arr
 
 
-def _q_star(values: Sequence[str], n: int) -> Any:
+def _q_star(values: Sequence[str], n: int) -> np.ndarray | Literal["nearest"]:
     """``--q-star``: n numbers, or the word ``nearest``."""
     if len(values) == 1 and values[0].strip().lower() == "nearest":
         return "nearest"
@@ -181,7 +193,7 @@ def _tolerance(text: str) -> float:
     return value
 
 
-def _write_outputs(traj: Any, out: Path, stem: str, progress: bool) -> list[Path]:
+def _write_outputs(traj: Trajectory, out: Path, stem: str, progress: bool) -> list[Path]:
     """The trajectory (NPZ and CSV) first, then the plots (PNG) and the HTML animation.
 
     Every file goes to a temporary name and is renamed when complete, so an interrupted run
@@ -227,7 +239,7 @@ def _warn(message: str) -> None:
     print(f"pidpbc: warning: {message}", file=sys.stderr)
 
 
-def _summary(traj: Any) -> str:
+def _summary(traj: Trajectory) -> str:
     err = traj.final_error()
     ts = traj.segments()[-1].settling_time(reference="peak")
     return (
@@ -263,8 +275,9 @@ def _check_all_actuations(args: argparse.Namespace) -> int:
     urdf = args.urdf
     if os.path.exists(urdf) and not os.path.isfile(urdf):
         raise _Usage(f"URDF file not found: {urdf!r} (a directory)")
-    table = find_actuations(urdf, max_actuated=args.max_actuated, samples=args.samples,
-                            seed=args.seed)
+    table = find_actuations(
+        urdf, max_actuated=args.max_actuated, samples=args.samples, seed=args.seed
+    )
     print(json.dumps(table.to_dict(), indent=2) if args.json else table)
     return EXIT_OK if table.in_class else EXIT_NOT_IN_CLASS
 
@@ -295,8 +308,13 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     q_star = _vector(args.q_star, robot.n, "--q-star")
     try:
         res = tune_gains(
-            robot, q_star, domain=_parse_domain(args.domain), objective=args.objective,
-            cancel_potential=not args.no_cancel, samples=args.samples, seed=args.seed,
+            robot,
+            q_star,
+            domain=_parse_domain(args.domain),
+            objective=args.objective,
+            cancel_potential=not args.no_cancel,
+            samples=args.samples,
+            seed=args.seed,
             maxiter=args.maxiter,
         )
     except GainError as exc:
@@ -327,8 +345,15 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         kw["derivative_filter"] = tuple(args.filtered)
     if args.equilibrium_tol is not None:
         kw["equilibrium_tol"] = args.equilibrium_tol
-    ctrl = PIDPBC(robot, gains, q_star, cancel_potential=not args.no_cancel,
-                  derivative=derivative, assumption_tol=args.tol, **kw)
+    ctrl = PIDPBC(
+        robot,
+        gains,
+        q_star,
+        cancel_potential=not args.no_cancel,
+        derivative=derivative,
+        assumption_tol=args.tol,
+        **kw,
+    )
     if isinstance(q_star, str):
         print(f"{robot.name}: {ctrl.equilibrium_note}")
     q0 = ctrl.q_star.copy() if q0_given is None else q0_given
@@ -337,7 +362,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         t_s, *rest = spec
         setpoints.append((t_s, _vector(rest, robot.n, "--setpoint q*")))
     traj = simulate(
-        ctrl, q0, v0, t_final=args.t_final, setpoints=setpoints,
+        ctrl,
+        q0,
+        v0,
+        t_final=args.t_final,
+        setpoints=setpoints,
         control_period=args.control_period,
         progress=_Progress("simulate", not args.quiet),
     )
@@ -361,11 +390,15 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(check_assumptions(robot, samples=args.samples, seed=0))
     sc = SEC_6_2
     g = sc.gains
-    print(f"\n== Sec. 6.2: gains ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}, KP = {g.KP:g}, "
-          f"KI = {g.KI:g}, KD = {g.KD:g};")
-    (t_s, q_s), = sc.setpoints
-    print(f"   q(0) = ({math.degrees(sc.q0[0]):g} deg, {sc.q0[1]:g} m); q_a* = {sc.q_star[1]:g} m "
-          f"on (0, {t_s:g}) s, {q_s[1]:g} m on ({t_s:g}, {sc.t_final:g}) s")
+    print(
+        f"\n== Sec. 6.2: gains ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}, KP = {g.KP:g}, "
+        f"KI = {g.KI:g}, KD = {g.KD:g};"
+    )
+    ((t_s, q_s),) = sc.setpoints
+    print(
+        f"   q(0) = ({math.degrees(sc.q0[0]):g} deg, {sc.q0[1]:g} m); q_a* = {sc.q_star[1]:g} m "
+        f"on (0, {t_s:g}) s, {q_s[1]:g} m on ({t_s:g}, {sc.t_final:g}) s"
+    )
     status = EXIT_OK
     for cancel, stem in ((False, "demo_prop4"), (True, "demo_prop3")):
         ctrl = sc.controller(robot, cancel_potential=cancel)
@@ -403,37 +436,68 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- entry point
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="pidpbc", description="PID passivity-based control of underactuated robots "
-                "(Romero, Donaire, Ortega 2018) on any URDF.")
+    p = _Parser(
+        prog="pidpbc",
+        description="PID passivity-based control of underactuated robots "
+        "(Romero, Donaire, Ortega 2018) on any URDF.",
+    )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF")
     c.add_argument("urdf", help="URDF file, or the name of a bundled model")
-    c.add_argument("--actuated", nargs="+", metavar="J", help="actuated joints (default: the "
-                   "URDF's <transmission> elements)")
+    c.add_argument(
+        "--actuated",
+        nargs="+",
+        metavar="J",
+        help="actuated joints (default: the URDF's <transmission> elements)",
+    )
     c.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
     c.add_argument("--seed", type=int, default=0, help="seed of the samples (0)")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
-    c.add_argument("--tol", type=_tolerance, metavar="RTOL",
-                   help="relative tolerance of the identities A2-A4, A6, A8 (default 1e-8; "
-                   "CAD exports with centres of mass microns off their axes need about 1e-3)")
-    c.add_argument("--all-actuations", action="store_true",
-                   help="check every admissible set of actuated joints (at most 4096)")
-    c.add_argument("--max-actuated", type=int, metavar="K",
-                   help="with --all-actuations: largest number of actuated joints (n - 1)")
+    c.add_argument(
+        "--tol",
+        type=_tolerance,
+        metavar="RTOL",
+        help="relative tolerance of the identities A2-A4, A6, A8 (default 1e-8; "
+        "CAD exports with centres of mass microns off their axes need about 1e-3)",
+    )
+    c.add_argument(
+        "--all-actuations",
+        action="store_true",
+        help="check every admissible set of actuated joints (at most 4096)",
+    )
+    c.add_argument(
+        "--max-actuated",
+        type=int,
+        metavar="K",
+        help="with --all-actuations: largest number of actuated joints (n - 1)",
+    )
     c.set_defaults(func=_cmd_check)
 
     t = sub.add_parser("tune", help="tune PID-PBC gains (A5, A7 on a domain, max decay rate)")
     t.add_argument("urdf", help="URDF file, or the name of a bundled model")
     t.add_argument("--actuated", nargs="+", metavar="J")
-    t.add_argument("--q-star", nargs="+", type=float, required=True, metavar="Q",
-                   help="equilibrium (q_u*, q_a*) [rad, m]")
-    t.add_argument("--domain", nargs="+", metavar="J=LO:HI",
-                   help="box where A5 and A7 must hold, per joint (default: joint limits)")
-    t.add_argument("--objective", choices=("decay", "region"), default="decay",
-                   help="maximise the decay rate (default) or the certified region")
-    t.add_argument("--no-cancel", action="store_true",
-                   help="do not cancel V_a (Prop. 4; needs A8)")
+    t.add_argument(
+        "--q-star",
+        nargs="+",
+        type=float,
+        required=True,
+        metavar="Q",
+        help="equilibrium (q_u*, q_a*) [rad, m]",
+    )
+    t.add_argument(
+        "--domain",
+        nargs="+",
+        metavar="J=LO:HI",
+        help="box where A5 and A7 must hold, per joint (default: joint limits)",
+    )
+    t.add_argument(
+        "--objective",
+        choices=("decay", "region"),
+        default="decay",
+        help="maximise the decay rate (default) or the certified region",
+    )
+    t.add_argument("--no-cancel", action="store_true", help="do not cancel V_a (Prop. 4; needs A8)")
     t.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
     t.add_argument("--seed", type=int, default=0, help="seed of the samples and search (0)")
     t.add_argument("--maxiter", type=int, default=30, help="generations of the search (30)")
@@ -444,22 +508,45 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("urdf", help="URDF file, or the name of a bundled model")
     s.add_argument("--actuated", nargs="+", metavar="J")
     s.add_argument("--gains", required=True, help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=..")
-    s.add_argument("--q-star", nargs="+", required=True, metavar="Q",
-                   help="equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
-                   "equilibrium nearest to q = 0")
-    s.add_argument("--tol", type=_tolerance, metavar="RTOL",
-                   help="relative tolerance of the class check (default 1e-8)")
-    s.add_argument("--equilibrium-tol", type=_tolerance, metavar="RTOL",
-                   help="relative tolerance on grad V_u(q_u*) = 0 (default 1e-8)")
+    s.add_argument(
+        "--q-star",
+        nargs="+",
+        required=True,
+        metavar="Q",
+        help="equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
+        "equilibrium nearest to q = 0",
+    )
+    s.add_argument(
+        "--tol",
+        type=_tolerance,
+        metavar="RTOL",
+        help="relative tolerance of the class check (default 1e-8)",
+    )
+    s.add_argument(
+        "--equilibrium-tol",
+        type=_tolerance,
+        metavar="RTOL",
+        help="relative tolerance on grad V_u(q_u*) = 0 (default 1e-8)",
+    )
     s.add_argument("--q0", nargs="+", type=float, metavar="Q", help="initial q (default q*)")
     s.add_argument("--v0", nargs="+", type=float, metavar="V", help="initial qdot (default 0)")
     s.add_argument("--t-final", type=float, default=10.0, help="duration [s] (10)")
-    s.add_argument("--setpoint", nargs="+", type=float, action="append", metavar="X",
-                   help="T Q1 .. Qn: new q* from time T [s] on (repeatable)")
-    s.add_argument("--no-cancel", action="store_true",
-                   help="do not cancel V_a (Prop. 4; needs A8)")
-    s.add_argument("--filtered", nargs=2, type=float, metavar=("A", "B"),
-                   help="filtered derivative of eq. appdif with constants a, b [1/s]")
+    s.add_argument(
+        "--setpoint",
+        nargs="+",
+        type=float,
+        action="append",
+        metavar="X",
+        help="T Q1 .. Qn: new q* from time T [s] on (repeatable)",
+    )
+    s.add_argument("--no-cancel", action="store_true", help="do not cancel V_a (Prop. 4; needs A8)")
+    s.add_argument(
+        "--filtered",
+        nargs=2,
+        type=float,
+        metavar=("A", "B"),
+        help="filtered derivative of eq. appdif with constants a, b [1/s]",
+    )
     s.add_argument("--control-period", type=float, help="sampled-data control period [s]")
     s.add_argument("--out", required=True, help="output directory")
     s.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -65,8 +65,10 @@ class Controller(Protocol):
         state_size: size of the controller state xi (0 for a static feedback).
     """
 
-    robot: object
     q_star: np.ndarray
+
+    @property
+    def robot(self) -> object: ...
 
     @property
     def state_size(self) -> int: ...

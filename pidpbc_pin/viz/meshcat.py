@@ -35,11 +35,17 @@ import time
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 
 from ..errors import ConfigurationError, MeshcatUnavailable, NotSelfContained, PidPbcError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ..protocols import TrajectoryLike
+    from ..robot import Robot
 
 __all__ = [
     "CameraView",
@@ -327,6 +333,12 @@ class CameraView:
             camera.set_property("fov", self.fov_deg)
 
 
+#: What the ``camera`` argument accepts: ``"auto"`` (or ``None``: :func:`fit_camera`),
+#: ``"default"`` (or ``False``: MeshCat's own), a :class:`CameraView`, or a dict with
+#: ``target``, ``position`` [m] and optionally ``fov_deg`` [deg].
+CameraSpec: TypeAlias = "CameraView | dict[str, Any] | str | bool | None"
+
+
 def _local_box(geometry_object: Any) -> np.ndarray | None:
     """The 8 corners (8, 3) [m] of a geometry's bounding box in its own frame, scaled."""
     geom = geometry_object.geometry
@@ -345,7 +357,9 @@ def _local_box(geometry_object: Any) -> np.ndarray | None:
     )
 
 
-def _motion_boxes(robot: Any, qs: np.ndarray, max_frames: int = 200) -> tuple[Any, Any]:
+def _motion_boxes(
+    robot: Robot, qs: np.ndarray, max_frames: int = 200
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, tuple[np.ndarray, np.ndarray] | None]:
     """World bounding boxes (lo, hi) [m] of the moving and of the static visuals over qs."""
     import pinocchio as pin
 
@@ -378,7 +392,7 @@ def _motion_boxes(robot: Any, qs: np.ndarray, max_frames: int = 200) -> tuple[An
     return bounds(moving), bounds(static)
 
 
-def _joint_axes(robot: Any, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
+def _joint_axes(robot: Robot, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
     """(kind, unit world axis) of each joint at q: rotation axis or sliding direction."""
     import pinocchio as pin
 
@@ -394,7 +408,7 @@ def _joint_axes(robot: Any, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
     return axes
 
 
-def _view_axis(robot: Any, qs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:
+def _view_axis(robot: Robot, qs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:
     """The horizontal world axis, x or y, to look along so that the motion is seen flat.
 
     Revolute axes along it and sliding directions across it count for it; when that does
@@ -410,8 +424,8 @@ def _view_axis(robot: Any, qs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> st
 
 
 def fit_camera(
-    robot: Any,
-    qs: Any,
+    robot: Robot,
+    qs: ArrayLike,
     *,
     axis: str = "auto",
     aspect: float = 4.0 / 3.0,
@@ -485,10 +499,12 @@ def fit_camera(
 
 
 # --------------------------------------------------------------------------- frames
-def _robot_of(traj_or_robot: Any, robot: Any = None) -> tuple[Any, Any]:
+def _robot_of(
+    traj_or_robot: TrajectoryLike | Robot, robot: Robot | None = None
+) -> tuple[Robot, TrajectoryLike | None]:
     """(robot, trajectory or None) from a Trajectory or a Robot."""
     if hasattr(traj_or_robot, "model") and hasattr(traj_or_robot, "configuration"):
-        return traj_or_robot, None
+        return cast("Robot", traj_or_robot), None
     if robot is None:
         robot = getattr(getattr(traj_or_robot, "controller", None), "robot", None)
     if robot is None:
@@ -496,11 +512,16 @@ def _robot_of(traj_or_robot: Any, robot: Any = None) -> tuple[Any, Any]:
             f"cannot tell which robot moves in this {type(traj_or_robot).__name__}: it has no "
             ".controller.robot (e.g. after Trajectory.load_npz); pass robot=..."
         )
-    return robot, traj_or_robot
+    return robot, cast("TrajectoryLike", traj_or_robot)
 
 
 def _samples(
-    robot: Any, traj: Any, q: Any, t: Any, fps: float, rate: float
+    robot: Robot,
+    traj: TrajectoryLike | None,
+    q: ArrayLike | None,
+    t: ArrayLike | None,
+    fps: float,
+    rate: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Frame times on the simulation clock [s] and configurations (K, n), ``fps`` per second
     of playback (so one frame per ``rate / fps`` seconds of simulated time)."""
@@ -534,7 +555,7 @@ def _samples(
     return frame_t, frame_q
 
 
-def _load(robot: Any, vis: Any, camera: CameraView | None, grid: bool) -> Any:
+def _load(robot: Robot, vis: Any, camera: CameraView | None, grid: bool) -> Any:
     """A Pinocchio MeshcatVisualizer of ``robot`` drawing into the meshcat Visualizer ``vis``."""
     cls = _visualizer_class()
     viz = cls(robot.model, None, robot.visual_model)
@@ -551,7 +572,7 @@ def _scene_options(vis: Any, camera: CameraView | None, grid: bool) -> None:
     vis["/Grid"].set_property("visible", bool(grid))
 
 
-def _camera(robot: Any, qs: np.ndarray, camera: Any) -> CameraView | None:
+def _camera(robot: Robot, qs: np.ndarray, camera: CameraSpec) -> CameraView | None:
     if camera is None or camera == "auto":
         return fit_camera(robot, qs)
     if camera is False or camera == "default":
@@ -568,19 +589,19 @@ def _camera(robot: Any, qs: np.ndarray, camera: Any) -> CameraView | None:
 
 # --------------------------------------------------------------------------- static HTML
 def static_html(
-    traj_or_robot: Any,
-    q: Any = None,
+    traj_or_robot: TrajectoryLike | Robot,
+    q: ArrayLike | None = None,
     *,
-    t: Any = None,
+    t: ArrayLike | None = None,
     fps: float = 30.0,
     rate: float = 1.0,
-    camera: Any = "auto",
+    camera: CameraSpec = "auto",
     play: bool = True,
     loop: bool = True,
     start_time: float | None = None,
     grid: bool = False,
     title: str | None = None,
-    robot: Any = None,
+    robot: Robot | None = None,
 ) -> str:
     """The self-contained HTML page of :func:`save_html`, as a string."""
     meshcat = _meshcat()
@@ -623,7 +644,7 @@ def _seek_js(seconds: float, keep_playing: bool) -> str:
 
 
 def _animation(
-    meshcat: Any, robot: Any, viz: Any, vis: Any, frame_q: np.ndarray, fps: float
+    meshcat: Any, robot: Robot, viz: Any, vis: Any, frame_q: np.ndarray, fps: float
 ) -> Any:
     """A ``meshcat.animation.Animation`` with one keyframe per row of frame_q.
 
@@ -646,20 +667,20 @@ def _animation(
 
 
 def save_html(
-    traj_or_robot: Any,
+    traj_or_robot: TrajectoryLike | Robot,
     path: str | os.PathLike[str],
-    q: Any = None,
+    q: ArrayLike | None = None,
     *,
-    t: Any = None,
+    t: ArrayLike | None = None,
     fps: float = 30.0,
     rate: float = 1.0,
-    camera: Any = "auto",
+    camera: CameraSpec = "auto",
     play: bool = True,
     loop: bool = True,
     start_time: float | None = None,
     grid: bool = False,
     title: str | None = None,
-    robot: Any = None,
+    robot: Robot | None = None,
 ) -> str:
     """Write a self-contained HTML animation of a trajectory (or a robot pose) to ``path``.
 
@@ -716,7 +737,13 @@ def save_html(
     return path
 
 
-def embed(traj_or_robot: Any, q: Any = None, *, height: int = 420, **kwargs: Any) -> Any:
+def embed(
+    traj_or_robot: TrajectoryLike | Robot,
+    q: ArrayLike | None = None,
+    *,
+    height: int = 420,
+    **kwargs: Any,
+) -> Any:
     """The page of :func:`static_html` in an ``<iframe srcdoc>``, for a notebook cell.
 
     Unlike :func:`play` it needs no server, so it also shows in a notebook executed
@@ -752,19 +779,19 @@ def _in_notebook() -> bool:
 
 
 def play(
-    traj_or_robot: Any,
-    q: Any = None,
+    traj_or_robot: TrajectoryLike | Robot,
+    q: ArrayLike | None = None,
     *,
-    t: Any = None,
+    t: ArrayLike | None = None,
     viewer: Any = None,
     rate: float = 1.0,
     fps: float = 30.0,
-    camera: Any = "auto",
+    camera: CameraSpec = "auto",
     show: bool | None = None,
     wait: bool = False,
     repeat: int = 1,
     grid: bool = False,
-    robot: Any = None,
+    robot: Robot | None = None,
 ) -> Any:
     """Play a trajectory (or show a robot pose) live in a MeshCat viewer.
 

@@ -140,6 +140,14 @@ def _array(traj: TrajectoryLike, field: str, ndim: int) -> np.ndarray | None:
     return arr
 
 
+def _required(traj: TrajectoryLike, field: str, ndim: int) -> np.ndarray:
+    """``_array`` of a field the plot cannot do without."""
+    arr = _array(traj, field, ndim)
+    if arr is None:
+        raise ConfigurationError(f"this plot needs the trajectory field {field!r}; it has none")
+    return arr
+
+
 def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
     from ..robot import Robot
 
@@ -358,7 +366,7 @@ def _draw_velocities(
         for it in items:
             ax.plot(
                 np.asarray(it.traj.t, dtype=float),
-                np.asarray(it.traj.v, dtype=float)[:, i] * scale,
+                _required(it.traj, "v", 2)[:, i] * scale,
                 color=it.color,
                 label=it.label or layout.symbol(i, r"\dot q"),
                 gid=f"v[{i}]",
