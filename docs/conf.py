@@ -9,6 +9,7 @@ override with ``PIDPBC_DOCS_EXECUTE=off``), so their pages show the results.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from pathlib import Path
 
@@ -48,10 +49,46 @@ nb_merge_streams = True
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
-autodoc_default_options = {"members": True, "show-inheritance": True}
+# Each object is documented once, in the module that defines it (the packages' __all__
+# re-export names from their submodules and from errors.py).
+autodoc_default_options = {"members": True, "show-inheritance": True, "ignore-module-all": True}
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
+# "Attributes:" sections as fields of the class, so that an attribute also annotated in
+# __init__ is not described twice.
+napoleon_use_ivar = True
+
+# The docstrings are written for help() as much as for this site: plain-text |x| (a norm, an
+# absolute value) is not a reStructuredText substitution here. Outside maths and literals,
+# such bars are escaped before the docstring is parsed.
+_BARS = re.compile(r"(?<![\\|`])\|(?=[^\s|])([^|`\n]*?[^\s|\\])\|(?![_|`])")
+_LITERAL = re.compile(r"(``.*?``|:math:`[^`]*`|`[^`]*`)")
+
+
+def _escape_bars(line: str) -> str:
+    parts = _LITERAL.split(line)
+    for i in range(0, len(parts), 2):  # even parts lie outside literals and roles
+        parts[i] = _BARS.sub(lambda m: "\\|" + m.group(1) + "\\|", parts[i])
+    return "".join(parts)
+
+
+def _plain_bars(app, what, name, obj, options, lines):  # noqa: ARG001 (Sphinx's signature)
+    math_indent = None
+    for k, line in enumerate(lines):
+        indent = len(line) - len(line.lstrip())
+        if math_indent is not None:
+            if not line.strip() or indent > math_indent:
+                continue
+            math_indent = None
+        if line.lstrip().startswith(".. math::"):
+            math_indent = indent
+            continue
+        lines[k] = _escape_bars(line)
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _plain_bars)
 
 html_theme = "furo"
 html_title = "pidpbc_pin"

@@ -29,13 +29,18 @@ import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
 
 import numpy as np
 
 from .errors import ConfigurationError, PidPbcError, SimulationError
 from .robot import Robot
 from .simulation import STATUSES, Trajectory, simulate
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .simulation import Controller
 
 __all__ = ["BATCH_STATUSES", "BatchResult", "RunSummary", "simulate_many"]
 
@@ -147,8 +152,18 @@ class BatchResult:
     workers: int = 1
     chunk_size: int = 1
     elapsed: float = float("nan")
-    _COLUMNS = ("q0", "v0", "final_error", "error_norm", "settling_time", "peak_torque",
-                "t_end", "nfev", "wall_time", "cpu_time")
+    _COLUMNS = (
+        "q0",
+        "v0",
+        "final_error",
+        "error_norm",
+        "settling_time",
+        "peak_torque",
+        "t_end",
+        "nfev",
+        "wall_time",
+        "cpu_time",
+    )
 
     # ------------------------------------------------------------------ table protocol
     def __len__(self) -> int:
@@ -251,8 +266,11 @@ class BatchResult:
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
         act = self.actuated_names or tuple(f"tau{i}" for i in range(self.peak_torque.shape[1]))
         cols: dict[str, Any] = {"status": list(self.status), "message": list(self.message)}
-        for key, arr, labels in (("q0", self.q0, names), ("v0", self.v0, names),
-                                 ("error", self.final_error, names)):
+        for key, arr, labels in (
+            ("q0", self.q0, names),
+            ("v0", self.v0, names),
+            ("error", self.final_error, names),
+        ):
             for j, lab in enumerate(labels):
                 cols[f"{key}[{lab}]"] = arr[:, j]
         cols["error_norm"] = self.error_norm
@@ -269,22 +287,31 @@ class BatchResult:
     def _stats(self) -> list[tuple[str, str]]:
         ok = self.success
         counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
-        rows = [("runs", f"{len(self)}: {counts}"),
-                ("backend", f"{self.backend}, {self.workers} worker(s), {self.chunk_size} run(s) "
-                            f"per task"),
-                ("elapsed", f"{self.elapsed:.3g} s ({self.runs_per_second:.3g} runs/s)")]
+        rows = [
+            ("runs", f"{len(self)}: {counts}"),
+            (
+                "backend",
+                f"{self.backend}, {self.workers} worker(s), {self.chunk_size} run(s) per task",
+            ),
+            ("elapsed", f"{self.elapsed:.3g} s ({self.runs_per_second:.3g} runs/s)"),
+        ]
         if len(self):
             wall, cpu = np.median(self.wall_time) * 1e3, np.median(self.cpu_time) * 1e3
             rows.append(("cost per run (median)", f"wall {wall:.3g} ms, CPU {cpu:.3g} ms"))
         if np.any(ok):
             e, ts = self.error_norm[ok], self.settling_time[ok]
-            rows.append(("|final error| (success)",
-                         f"median {np.median(e):.3g}, max {np.max(e):.3g}"))
+            rows.append(
+                ("|final error| (success)", f"median {np.median(e):.3g}, max {np.max(e):.3g}")
+            )
             fin = ts[np.isfinite(ts)]
             settled = f"median {np.median(fin):.4g} s" if fin.size else "none settled"
             rows.append(("settling time (success)", f"{settled}; {fin.size} of {ts.size} settle"))
-            rows.append(("peak |tau| (success)",
-                         np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4)))
+            rows.append(
+                (
+                    "peak |tau| (success)",
+                    np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4),
+                )
+            )
         return rows
 
     def summary(self, failures: int = 5) -> str:
@@ -305,13 +332,16 @@ class BatchResult:
 
     def __repr__(self) -> str:
         counts = ", ".join(f"{k}={v}" for k, v in self.counts().items())
-        return (f"BatchResult({self.robot_name!r}, N={len(self)}, {counts}, "
-                f"backend={self.backend!r})")
+        return (
+            f"BatchResult({self.robot_name!r}, N={len(self)}, {counts}, backend={self.backend!r})"
+        )
 
     def _repr_html_(self, rows: int = 10) -> str:
         esc = html.escape
-        head = "".join(f"<tr><th style='text-align:left'>{esc(k)}</th><td>{esc(v)}</td></tr>"
-                       for k, v in self._stats())
+        head = "".join(
+            f"<tr><th style='text-align:left'>{esc(k)}</th><td>{esc(v)}</td></tr>"
+            for k, v in self._stats()
+        )
         cells = []
         for r in list(self)[:rows]:
             cells.append(
@@ -320,8 +350,11 @@ class BatchResult:
                 f"<td>{esc(np.array2string(r.peak_torque, precision=4))}</td>"
                 f"<td>{r.wall_time * 1e3:.3g}</td></tr>"
             )
-        more = (f"<p>... {len(self) - rows} more runs (<code>to_pandas()</code>)</p>"
-                if len(self) > rows else "")
+        more = (
+            f"<p>... {len(self) - rows} more runs (<code>to_pandas()</code>)</p>"
+            if len(self) > rows
+            else ""
+        )
         return (
             f"<div><b>BatchResult</b> for <code>{esc(self.robot_name)}</code>"
             f"<table>{head}</table><table><tr><th>run</th><th>status</th><th>|error|</th>"
@@ -334,7 +367,7 @@ class BatchResult:
 class _Row(NamedTuple):
     """What a worker sends back for one run (a few hundred bytes without the trajectory)."""
 
-    index: int
+    run: int
     status: str
     message: str
     final_error: np.ndarray
@@ -348,20 +381,33 @@ class _Row(NamedTuple):
     trajectory: Trajectory | None = None
 
 
+#: One task: runs [(index, q0, v0, per-run keywords)] done one after the other by a worker.
+_Chunk: TypeAlias = "list[tuple[int, np.ndarray, np.ndarray, dict[str, Any]]]"
+
+
 def _summarise(index: int, traj: Trajectory, settling: Mapping[str, Any]) -> _Row:
     err = np.asarray(traj.final_error(), dtype=float)
     tau = np.abs(np.asarray(traj.tau, dtype=float))
     finite = np.isfinite(tau)
     peak = np.where(finite.any(axis=0), np.where(finite, tau, -np.inf).max(axis=0), np.nan)
     ts = traj.settling_time(**settling) if traj.success else float("nan")
-    return _Row(index, traj.status, traj.message, err, float(np.linalg.norm(err)), float(ts),
-                peak, traj.t_end, int(traj.nfev))
+    return _Row(
+        index,
+        traj.status,
+        traj.message,
+        err,
+        float(np.linalg.norm(err)),
+        float(ts),
+        peak,
+        traj.t_end,
+        int(traj.nfev),
+    )
 
 
 def _run_chunk(
-    ctrl: Any,
+    ctrl: Controller,
     common: Mapping[str, Any],
-    jobs: Sequence[tuple[int, np.ndarray, np.ndarray, Mapping[str, Any]]],
+    jobs: _Chunk,
     keep: bool,
     settling: Mapping[str, Any],
 ) -> list[_Row]:
@@ -379,9 +425,21 @@ def _run_chunk(
             traj = simulate(ctrl, q0, v0=v0, **{**common, **extra})
             row = _summarise(index, traj, settling)
         except Exception as exc:  # one bad run must not stop the batch: it is its row's status
-            row = _Row(index, "error", f"{type(exc).__name__}: {exc}", np.full(n, np.nan),
-                       np.nan, np.nan, np.full(m, np.nan), np.nan, 0)
-        cost = {"wall_time": time.perf_counter() - wall0, "cpu_time": time.process_time() - cpu0}
+            row = _Row(
+                index,
+                "error",
+                f"{type(exc).__name__}: {exc}",
+                np.full(n, np.nan),
+                np.nan,
+                np.nan,
+                np.full(m, np.nan),
+                np.nan,
+                0,
+            )
+        cost: dict[str, Any] = {
+            "wall_time": time.perf_counter() - wall0,
+            "cpu_time": time.process_time() - cpu0,
+        }
         if traj is not None and keep:
             if traj.controller is ctrl:  # the caller has it: no copy of the robot travels back
                 traj.controller = None
@@ -390,15 +448,14 @@ def _run_chunk(
     return rows
 
 
-def _run_chunk_private(ctrl: Any, *args: Any) -> list[_Row]:
+def _run_chunk_private(ctrl: Controller, *args: Any) -> list[_Row]:
     """:func:`_run_chunk` on the task's own copy of ``ctrl``.
 
     A Dask worker keeps one copy of the scattered controller and may run several tasks at
     once in threads; a ``Robot`` reuses one ``pin.Data`` and is not thread-safe, so each
     task works on its own copy (a pickle round trip, exact; about a millisecond a task).
     """
-    return _run_chunk(pickle.loads(pickle.dumps(ctrl, protocol=pickle.HIGHEST_PROTOCOL)),
-                      *args)
+    return _run_chunk(pickle.loads(pickle.dumps(ctrl, protocol=pickle.HIGHEST_PROTOCOL)), *args)
 
 
 # ---------------------------------------------------------------------------- validation
@@ -463,8 +520,11 @@ def _simulate_keywords() -> set[str] | None:
     params = inspect.signature(simulate).parameters.values()
     if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
         return None
-    return {p.name for p in params if p.kind is not inspect.Parameter.POSITIONAL_ONLY
-            and p.name not in _RESERVED}
+    return {
+        p.name
+        for p in params
+        if p.kind is not inspect.Parameter.POSITIONAL_ONLY and p.name not in _RESERVED
+    }
 
 
 def _spawn_seeds(seed: int, N: int) -> list[int]:
@@ -489,8 +549,15 @@ class _Plan:
         return self.q0s.shape[0]
 
 
-def _plan(ctrl: Any, q0s: Any, v0s: Any, per_run: Mapping[str, Any], options: Any,
-          common: dict[str, Any], settling: Mapping[str, Any] | None) -> _Plan:
+def _plan(
+    ctrl: Controller,
+    q0s: Any,
+    v0s: Any,
+    per_run: Mapping[str, Any],
+    options: Any,
+    common: dict[str, Any],
+    settling: Mapping[str, Any] | None,
+) -> _Plan:
     """Validate every argument and broadcast the per-run ones to N runs."""
     robot = getattr(ctrl, "robot", None)
     if robot is None or not hasattr(robot, "n"):
@@ -531,12 +598,18 @@ def _plan(ctrl: Any, q0s: Any, v0s: Any, per_run: Mapping[str, Any], options: An
     settling = {"band": 0.02} if settling is None else dict(settling)
     _check_settling(settling)
     _check_settling_values(settling)
-    return _Plan(np.broadcast_to(q, (N, n)).copy(), np.broadcast_to(v, (N, n)).copy(), extras,
-                 common, settling)
+    return _Plan(
+        np.broadcast_to(q, (N, n)).copy(),
+        np.broadcast_to(v, (N, n)).copy(),
+        extras,
+        common,
+        settling,
+    )
 
 
-def _extras(lists: Mapping[str, list[Any]], N: int, given: set[str],
-            accepted: set[str] | None) -> list[dict[str, Any]]:
+def _extras(
+    lists: Mapping[str, list[Any]], N: int, given: set[str], accepted: set[str] | None
+) -> list[dict[str, Any]]:
     """Each run's own simulate() keywords, from the per-run lists (all of length N)."""
     extras: list[dict[str, Any]] = [{} for _ in range(N)]
     for arg, values in lists.items():
@@ -550,8 +623,7 @@ def _extras(lists: Mapping[str, list[Any]], N: int, given: set[str],
                 continue
             if not isinstance(val, Mapping):
                 raise ConfigurationError(
-                    f"options[{i}] must be a dict of simulate() keywords, got "
-                    f"{type(val).__name__}"
+                    f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
                 )
             _check_keywords(val, f"options[{i}]", accepted)
             clash = set(val) & given
@@ -593,11 +665,14 @@ def _check_settling_values(settling: Mapping[str, Any]) -> None:
 def _simulate_defaults() -> dict[str, Any]:
     """simulate()'s arguments after (ctrl, q0, v0), with their defaults."""
     params = inspect.signature(simulate).parameters.values()
-    return {p.name: p.default for p in params
-            if p.name not in _RESERVED and p.default is not inspect.Parameter.empty}
+    return {
+        p.name: p.default
+        for p in params
+        if p.name not in _RESERVED and p.default is not inspect.Parameter.empty
+    }
 
 
-def _validate_run(ctrl: Any, plan: _Plan, i: int, extra: Mapping[str, Any]) -> None:
+def _validate_run(ctrl: Controller, plan: _Plan, i: int, extra: Mapping[str, Any]) -> None:
     """simulate()'s own validation of run i's arguments (nothing is integrated)."""
     from .simulation.options import make_options
 
@@ -606,7 +681,7 @@ def _validate_run(ctrl: Any, plan: _Plan, i: int, extra: Mapping[str, Any]) -> N
     make_options(ctrl, plan.q0s[i], plan.v0s[i], t_final, setpoints, kw)
 
 
-def _validate_common(ctrl: Any, plan: _Plan) -> None:
+def _validate_common(ctrl: Controller, plan: _Plan) -> None:
     """Raise, before any run starts, what is wrong for every run.
 
     The common keywords are validated once by simulate()'s own checks, at the first run's
@@ -630,9 +705,9 @@ def _validate_common(ctrl: Any, plan: _Plan) -> None:
 
 
 # ---------------------------------------------------------------------------- backends
-def _chunks(plan: _Plan, size: int) -> list[list[tuple[int, np.ndarray, np.ndarray, dict]]]:
+def _chunks(plan: _Plan, size: int) -> list[_Chunk]:
     jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
-    return [jobs[k:k + size] for k in range(0, len(jobs), size)]
+    return [jobs[k : k + size] for k in range(0, len(jobs), size)]
 
 
 def _progress_bar(show: bool | None, total: int, tasks: int) -> Any:
@@ -647,8 +722,8 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> Any:
     return tqdm(total=total, unit="run", desc="simulate_many", leave=True)
 
 
-def _collect(results: Iterable[list[tuple[Any, ...]]], bar: Any) -> list[tuple[Any, ...]]:
-    rows: list[tuple[Any, ...]] = []
+def _collect(results: Iterable[list[_Row]], bar: Any) -> list[_Row]:
+    rows: list[_Row] = []
     try:
         for chunk in results:
             rows.extend(chunk)
@@ -657,16 +732,19 @@ def _collect(results: Iterable[list[tuple[Any, ...]]], bar: Any) -> list[tuple[A
     finally:
         if bar is not None:
             bar.close()
-    rows.sort(key=lambda r: r.index)
+    rows.sort(key=lambda r: r.run)
     return rows
 
 
-def _run_serial(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any) -> list:
+def _run_serial(
+    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any
+) -> list[_Row]:
     return _collect((_run_chunk(ctrl, plan.common, c, keep, plan.settling) for c in chunks), bar)
 
 
-def _run_joblib(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any, workers: int
-                ) -> list:
+def _run_joblib(
+    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any, workers: int
+) -> list[_Row]:
     from joblib import Parallel, delayed
 
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
@@ -674,14 +752,17 @@ def _run_joblib(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any, work
     return _collect(parallel(tasks), bar)
 
 
-def _run_dask(ctrl: Any, plan: _Plan, chunks: list, keep: bool, bar: Any, client: Any
-              ) -> list:
+def _run_dask(
+    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any, client: Any
+) -> list[_Row]:
     from dask.distributed import as_completed
 
     # The controller (robot included) goes to every worker once, not with every task.
     remote = client.scatter(ctrl, broadcast=True, hash=False)
-    futures = [client.submit(_run_chunk_private, remote, plan.common, c, keep, plan.settling,
-                             pure=False) for c in chunks]
+    futures = [
+        client.submit(_run_chunk_private, remote, plan.common, c, keep, plan.settling, pure=False)
+        for c in chunks
+    ]
     try:
         return _collect((f.result() for f in as_completed(futures)), bar)
     except Exception as exc:
@@ -712,9 +793,14 @@ def _dask_client(backend: Any) -> Any:
 
 def _backend(backend: Any, n_jobs: Any, N: int) -> tuple[str, Any, int]:
     """(kind, client or None, workers) for ``backend`` and ``n_jobs``."""
-    if isinstance(backend, str) and backend == "dask" or (
-        backend is not None and not isinstance(backend, str)
-        and type(backend).__module__.startswith("distributed")
+    if (
+        isinstance(backend, str)
+        and backend == "dask"
+        or (
+            backend is not None
+            and not isinstance(backend, str)
+            and type(backend).__module__.startswith("distributed")
+        )
     ):
         client = _dask_client(backend)
         workers = max(1, sum(client.nthreads().values()))
@@ -738,17 +824,20 @@ def _chunk_size(chunk_size: Any, N: int, workers: int) -> int:
     """Runs per task: ``chunk_size``, or N / (4 x workers) rounded up, within [1, 64]."""
     if chunk_size is None:
         return min(_MAX_CHUNK, max(1, math.ceil(N / (_TASKS_PER_WORKER * workers))))
-    if isinstance(chunk_size, (int, np.integer)) and not isinstance(chunk_size, bool) \
-            and chunk_size >= 1:
+    if (
+        isinstance(chunk_size, (int, np.integer))
+        and not isinstance(chunk_size, bool)
+        and chunk_size >= 1
+    ):
         return int(chunk_size)
     raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
 
 
 # ---------------------------------------------------------------------------- entry point
 def simulate_many(
-    ctrl: Any,
-    q0s: Any,
-    v0s: Any = None,
+    ctrl: Controller,
+    q0s: ArrayLike,
+    v0s: ArrayLike | None = None,
     *,
     plants: Sequence[Robot] | None = None,
     disturbances: Sequence[Any] | None = None,
@@ -831,8 +920,15 @@ def simulate_many(
         >>> len(runs), runs.counts()
         (2, {'success': 2})
     """
-    plan = _plan(ctrl, q0s, v0s, {"plants": plants, "disturbances": disturbances,
-                                   "seeds": seeds}, options, dict(kwargs), settling)
+    plan = _plan(
+        ctrl,
+        q0s,
+        v0s,
+        {"plants": plants, "disturbances": disturbances, "seeds": seeds},
+        options,
+        dict(kwargs),
+        settling,
+    )
     kind, client, workers = _backend(backend, n_jobs, plan.N)
     _validate_common(ctrl, plan)
     size = _chunk_size(chunk_size, plan.N, workers)
@@ -850,8 +946,16 @@ def simulate_many(
     return _table(ctrl, plan, rows, keep, kind, workers, size, elapsed)
 
 
-def _table(ctrl: Any, plan: _Plan, rows: list, keep: bool, kind: str, workers: int,
-           size: int, elapsed: float) -> BatchResult:
+def _table(
+    ctrl: Controller,
+    plan: _Plan,
+    rows: list[_Row],
+    keep: bool,
+    kind: str,
+    workers: int,
+    size: int,
+    elapsed: float,
+) -> BatchResult:
     robot = ctrl.robot
     trajs = None
     if keep:

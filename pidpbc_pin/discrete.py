@@ -54,13 +54,25 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 import pinocchio as pin
 
 from . import _kernels
 from .errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .controller import PIDPBC
+    from .robot import Robot
+
+#: What ``torque_limits`` accepts: None, "urdf", a bound b (scalar or (m,)) for [-b, b], or a
+#: pair (lower, upper) of (m,) arrays [N or N m].
+TorqueLimits: TypeAlias = "str | ArrayLike | tuple[ArrayLike, ArrayLike] | None"
+#: One evaluation of the dynamics: (M upper triangle, C, gravity, spring force).
+_Dynamics: TypeAlias = "tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]"
 
 __all__ = ["ANTI_WINDUP", "DT_RANGE", "DiscretePIDPBC"]
 
@@ -71,7 +83,7 @@ ANTI_WINDUP = ("conditional", None)
 DT_RANGE = (1e-6, 10.0)
 
 
-def _private_controller(ctrl: Any) -> Any:
+def _private_controller(ctrl: PIDPBC) -> PIDPBC:
     """A shallow copy of ``ctrl`` whose robot has private copies of every ``pin.Data``."""
     robot = copy.copy(ctrl.robot)
     for name, value in list(vars(robot).items()):
@@ -82,7 +94,7 @@ def _private_controller(ctrl: Any) -> Any:
     return clone
 
 
-def _limits(torque_limits: Any, robot: Any) -> tuple[np.ndarray, np.ndarray] | None:
+def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.ndarray] | None:
     """(lower, upper), each (m,), from None, "urdf", a bound b (+-b) or a pair (lower, upper)."""
     if torque_limits is None:
         return None
@@ -92,9 +104,12 @@ def _limits(torque_limits: Any, robot: Any) -> tuple[np.ndarray, np.ndarray] | N
         f"[-b, b], or a pair (lower, upper) of ({m},) arrays [N] or [N m]"
     )
     if isinstance(torque_limits, str) and torque_limits == "urdf":
-        effort = np.asarray(robot.effort_limits, dtype=float)[robot.s:]
-        bad = [j for j, e in zip(robot.actuated_joints, effort, strict=True)
-               if not (math.isfinite(e) and e > 0)]
+        effort = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
+        bad = [
+            j
+            for j, e in zip(robot.actuated_joints, effort, strict=True)
+            if not (math.isfinite(e) and e > 0)
+        ]
         if bad:
             raise ConfigurationError(
                 "torque_limits='urdf' needs a finite positive <limit effort> on every actuated "
@@ -128,8 +143,16 @@ def _limits(torque_limits: Any, robot: Any) -> tuple[np.ndarray, np.ndarray] | N
 
 
 def _output_numpy(
-    M_upper: np.ndarray, idx: np.ndarray, v: np.ndarray, s: int, ka: float, ku: float,
-    z1: np.ndarray, y_prev: np.ndarray, h: float, first: bool,
+    M_upper: np.ndarray,
+    idx: np.ndarray,
+    v: np.ndarray,
+    s: int,
+    ka: float,
+    ku: float,
+    z1: np.ndarray,
+    y_prev: np.ndarray,
+    h: float,
+    first: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(y_d, z1 after the Tustin step) from the upper triangle crba fills:
     y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u, z1 + h (y_prev + y_d) (z1 at the first tick).
@@ -146,7 +169,7 @@ if _kernels.torque_exact_compiled is not None:  # pragma: no branch - numba inst
     import numba
 
     @numba.njit(cache=True)
-    def _output_nb(M_upper, idx, v, s, ka, ku, z1, y_prev, h, first):  # type: ignore[no-untyped-def]
+    def _output_nb(M_upper, idx, v, s, ka, ku, z1, y_prev, h, first):
         # explicit loops (Gaussian elimination with partial pivoting on m_aa w = m_au v_u):
         # at these sizes a BLAS or LAPACK call costs more than the arithmetic
         n = idx.shape[0]
@@ -214,10 +237,10 @@ class DiscretePIDPBC:
 
     def __init__(
         self,
-        controller: Any,
-        dt: Any,
+        controller: PIDPBC,
+        dt: float,
         *,
-        torque_limits: Any = None,
+        torque_limits: TorqueLimits = None,
         anti_windup: str | None = "conditional",
     ) -> None:
         from .controller import PIDPBC, _positive
@@ -229,8 +252,7 @@ class DiscretePIDPBC:
         dt = _positive("dt", dt)
         if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
             raise ConfigurationError(
-                f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, "
-                f"{DT_RANGE[1]:g}] s"
+                f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s"
             )
         if anti_windup not in ANTI_WINDUP or isinstance(anti_windup, bool):
             raise ConfigurationError(
@@ -261,7 +283,7 @@ class DiscretePIDPBC:
         )
 
     @property
-    def controller(self) -> Any:
+    def controller(self) -> PIDPBC:
         """The (private copy of the) controller of the set point in force."""
         return self._ctrl
 
@@ -290,7 +312,14 @@ class DiscretePIDPBC:
         """(lower, upper) (m,) each, or None."""
         return self._limits
 
-    def reset(self, q0: Any, v0: Any = None, *, z1: Any = None, z2: Any = None) -> None:
+    def reset(
+        self,
+        q0: ArrayLike,
+        v0: ArrayLike | None = None,
+        *,
+        z1: ArrayLike | None = None,
+        z2: ArrayLike | None = None,
+    ) -> None:
         """Start again from (q0, v0): z1 = ``initial_integrator(q0)`` (eq. z10) unless given,
         z2 = ``initial_filter_state(q0, v0)`` (filtered derivative) unless given.
 
@@ -325,7 +354,7 @@ class DiscretePIDPBC:
         self.ticks = 0
         self.saturated = self.frozen = False
 
-    def set_q_star(self, q_star: Any) -> np.ndarray:
+    def set_q_star(self, q_star: ArrayLike) -> np.ndarray:
         """Change the set point now: z1 jumps by ``integrator_jump`` (returned, (m,)).
 
         The new set point is validated (Prop. 2) as :meth:`PIDPBC.with_setpoint` does; this
@@ -340,7 +369,7 @@ class DiscretePIDPBC:
         return jump
 
     # ------------------------------------------------------------------ one tick
-    def step(self, q: Any, v: Any) -> np.ndarray:
+    def step(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """The torque (m,) [N]/[N m] to hold until the next tick, for the measured (q, v).
 
         Raises:
@@ -374,7 +403,13 @@ class DiscretePIDPBC:
         return tau
 
     def _clamp(
-        self, terms: Any, q: np.ndarray, v: np.ndarray, y: np.ndarray, z2: Any, first: bool,
+        self,
+        terms: _Dynamics | None,
+        q: np.ndarray,
+        v: np.ndarray,
+        y: np.ndarray,
+        z2: np.ndarray | None,
+        first: bool,
         tau_pid: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Conditional integration of the applied z1 while the torque of the paper's
@@ -391,7 +426,7 @@ class DiscretePIDPBC:
         return z1_new, tau_new, False
 
     # ------------------------------------------------------------------ the law
-    def _vector(self, x: Any, what: str) -> np.ndarray:
+    def _vector(self, x: object, what: str) -> np.ndarray:
         if (
             type(x) is np.ndarray
             and x.dtype == np.float64
@@ -403,7 +438,7 @@ class DiscretePIDPBC:
 
         return _state_vector(self._ctrl.robot, x, what)
 
-    def _dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[Any, Any, Any, Any]:
+    def _dynamics(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
         """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
         robot = self._ctrl.robot
         model, data = robot.model, robot.data
@@ -415,26 +450,44 @@ class DiscretePIDPBC:
         return Mu, C, gp, spring
 
     def _advance(
-        self, terms: Any, q: np.ndarray, v: np.ndarray, first: bool
+        self, terms: _Dynamics | None, q: np.ndarray, v: np.ndarray, first: bool
     ) -> tuple[np.ndarray, np.ndarray]:
         """(y_d at (q, v), eq. yd1; the paper's integrator after the Tustin step)."""
         h = 0.5 * self.dt
-        y_prev = self._z1_pid if first else self._y_prev  # (unused at the first tick)
+        # (unused at the first tick, before which there is no previous output)
+        y_prev = self._z1_pid if first or self._y_prev is None else self._y_prev
         if terms is None:
             y = np.asarray(self._ctrl.y_d(q, v), dtype=float)
             return y, (self._z1_pid.copy() if first else self._z1_pid + h * (y_prev + y))
         c = self._ctrl
-        return _output_compiled(terms[0], c.robot._idx, v, self._s, c.gains.ka, c.gains.ku,
-                                self._z1_pid, y_prev, h, first)
+        return _output_compiled(
+            terms[0],
+            c.robot._idx,
+            v,
+            self._s,
+            c.gains.ka,
+            c.gains.ku,
+            self._z1_pid,
+            y_prev,
+            h,
+            first,
+        )
 
-    def _kernel(self, terms: Any, v: np.ndarray, z1: np.ndarray) -> Any:
+    def _kernel(self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray) -> tuple[Any, ...]:
         c = self._ctrl
         Mu, C, gp, spring = terms
         return _kernels.torque_exact_compiled(
             Mu, C, gp, spring, c.robot._idx, v, z1, c._kparams, c._kgains
         )
 
-    def _law(self, terms: Any, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: Any) -> Any:
+    def _law(
+        self,
+        terms: _Dynamics | None,
+        q: np.ndarray,
+        v: np.ndarray,
+        z1: np.ndarray,
+        z2: np.ndarray | None,
+    ) -> np.ndarray:
         """tau of eq. bark (or appdif) for the integrator value z1."""
         c = self._ctrl
         if terms is None:
@@ -444,6 +497,5 @@ class DiscretePIDPBC:
         return tau
 
 
-
-def _numeric(x: Any) -> bool:
+def _numeric(x: object) -> bool:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)

@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from lxml import etree
@@ -45,7 +45,12 @@ from .robot import Robot
 
 # yourdfpy (and trimesh with it) takes most of a second to import: only generating a URDF from
 # parameters needs it, not loading a bundled one.
-yourdfpy = LazyModule("yourdfpy")
+if TYPE_CHECKING:
+    from importlib.abc import Traversable
+
+    import yourdfpy
+else:
+    yourdfpy = LazyModule("yourdfpy")
 
 __all__ = [
     "CartPendulumInclineParams",
@@ -329,7 +334,7 @@ _ACTUATED_EFFORT = 1000.0  # [N] or [N m]; informative only, Pinocchio does not 
 _VELOCITY_LIMIT = 100.0  # [m/s] or [rad/s]; informative only
 
 
-def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> Any:
+def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> np.ndarray:
     """Homogeneous 4x4 transform from a translation and roll-pitch-yaw angles [m, rad]."""
     T = np.eye(4)
     if rpy is not None:
@@ -435,7 +440,7 @@ def _transmission(joint: str) -> yourdfpy.Transmission:
     )
 
 
-def _write_transmission(parent: Any, tr: yourdfpy.Transmission) -> None:
+def _write_transmission(parent: etree._Element, tr: yourdfpy.Transmission) -> None:
     """ROS-style ``<transmission>``; yourdfpy's writer leaves transmissions out."""
     el = etree.SubElement(parent, "transmission", attrib={"name": tr.name})
     if tr.type is not None:
@@ -1007,7 +1012,7 @@ def two_mass_spring(**params: float) -> str:
     return _generate("two_mass_spring", params)
 
 
-def _urdf_files() -> Any:
+def _urdf_files() -> Traversable:
     """Where the bundled URDFs are: the package data ``pidpbc_pin.urdf`` of an install, or
     the top-level ``urdf/`` of a source tree whose package was imported without installing it
     (``python -m pytest`` in a checkout beside a non-editable install)."""
@@ -1020,7 +1025,7 @@ def _urdf_files() -> Any:
         raise
 
 
-def urdf_path(name: str) -> Any:
+def urdf_path(name: str) -> Traversable:
     """The shipped URDF of a bundled model, as an ``importlib.resources`` Traversable."""
     _spec(name)
     return _urdf_files().joinpath(f"{name}.urdf")

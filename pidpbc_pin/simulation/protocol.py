@@ -26,11 +26,14 @@ is missing.
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from ..protocols import RobotLike
 
 __all__ = [
     "REQUIRED_MEMBERS",
@@ -68,7 +71,7 @@ class Controller(Protocol):
     q_star: np.ndarray
 
     @property
-    def robot(self) -> object: ...
+    def robot(self) -> RobotLike: ...
 
     @property
     def state_size(self) -> int: ...
