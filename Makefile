@@ -31,13 +31,20 @@ catalog: $(STAMP)
 urdf: $(STAMP)
 	$(BIN)/python -m pidpbc_pin.models
 
+# ruff (lint, then formatting) and mypy with the settings of pyproject.toml
+LINT_PATHS := pidpbc_pin tests benchmarks scripts examples
 lint: $(STAMP)
-	$(BIN)/python -m pip install --quiet ruff
-	$(BIN)/ruff check pidpbc_pin tests benchmarks scripts
+	$(BIN)/python -m pip install --quiet -e ".[test,fast,dev]"
+	$(BIN)/ruff check $(LINT_PATHS)
+	$(BIN)/ruff format --check $(LINT_PATHS)
+	$(BIN)/mypy
 
+# The HTML documentation, warnings as errors. The notebooks are executed during the build;
+# DOCS_EXECUTE=off renders them without running them (the test suite executes them anyway).
+DOCS_EXECUTE ?= force
 docs: $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[docs]"
-	$(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+	$(BIN)/python -m pip install --quiet -e ".[test,fast,docs]"
+	PIDPBC_DOCS_EXECUTE=$(DOCS_EXECUTE) $(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
 
 clean:
 	rm -rf $(VENV) out build *.egg-info docs/_build docs/notebooks

@@ -195,7 +195,7 @@ class BatchResult:
             elapsed=self.elapsed,
         )
 
-    def _indices(self, key: Any) -> np.ndarray:
+    def _indices(self, key: object) -> np.ndarray:
         if isinstance(key, slice):
             return np.arange(len(self))[key]
         arr = np.asarray(key)
@@ -459,7 +459,7 @@ def _run_chunk_private(ctrl: Controller, *args: Any) -> list[_Row]:
 
 
 # ---------------------------------------------------------------------------- validation
-def _vectors(x: Any, what: str, n: int, names: Sequence[str]) -> np.ndarray:
+def _vectors(x: ArrayLike, what: str, n: int, names: Sequence[str]) -> np.ndarray:
     """(n,) or (N, n) finite float64 -> (1 or N, n)."""
     try:
         arr = np.array(x, dtype=float)
@@ -479,7 +479,7 @@ def _vectors(x: Any, what: str, n: int, names: Sequence[str]) -> np.ndarray:
     return arr
 
 
-def _per_run_list(value: Any, what: str) -> list[Any]:
+def _per_run_list(value: object, what: str) -> list[Any]:
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
         raise ConfigurationError(
             f"{what} must be a sequence with one entry per run, got {type(value).__name__}"
@@ -551,8 +551,8 @@ class _Plan:
 
 def _plan(
     ctrl: Controller,
-    q0s: Any,
-    v0s: Any,
+    q0s: ArrayLike,
+    v0s: ArrayLike | None,
     per_run: Mapping[str, Any],
     options: Any,
     common: dict[str, Any],
@@ -771,7 +771,7 @@ def _run_dask(
         client.cancel(futures)
 
 
-def _dask_client(backend: Any) -> Any:
+def _dask_client(backend: object) -> Any:
     """The dask.distributed Client of ``backend="dask"`` (the current one) or a Client."""
     try:
         from dask.distributed import Client, default_client
@@ -791,7 +791,7 @@ def _dask_client(backend: Any) -> Any:
         ) from exc
 
 
-def _backend(backend: Any, n_jobs: Any, N: int) -> tuple[str, Any, int]:
+def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Any, int]:
     """(kind, client or None, workers) for ``backend`` and ``n_jobs``."""
     if (
         isinstance(backend, str)
@@ -820,7 +820,7 @@ def _backend(backend: Any, n_jobs: Any, N: int) -> tuple[str, Any, int]:
     return ("serial", None, 1) if workers == 1 else ("joblib", None, workers)
 
 
-def _chunk_size(chunk_size: Any, N: int, workers: int) -> int:
+def _chunk_size(chunk_size: object, N: int, workers: int) -> int:
     """Runs per task: ``chunk_size``, or N / (4 x workers) rounded up, within [1, 64]."""
     if chunk_size is None:
         return min(_MAX_CHUNK, max(1, math.ceil(N / (_TASKS_PER_WORKER * workers))))
@@ -913,8 +913,7 @@ def simulate_many(
     Example:
         >>> import numpy as np, pidpbc_pin as pp
         >>> robot = pp.load_model("cart_pendulum_incline")
-        >>> gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-        >>> ctrl = pp.PIDPBC(robot, gains, [0.0, 0.0], cancel_potential=False)
+        >>> ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, [0.0, 0.0], cancel_potential=False)
         >>> q0s = [[0.3, -0.6], [0.1, 0.4]]
         >>> runs = pp.simulate_many(ctrl, q0s, t_final=2.0, n_out=2, n_jobs=1)
         >>> len(runs), runs.counts()

@@ -192,7 +192,16 @@ def test_without_numba_the_numpy_path_serves_with_a_warning():
     assert float(tau_numpy) == pytest.approx(float(tau[0]), rel=1e-10, abs=1e-10)
 
 
-@pytest.mark.parametrize("module", ["pidpbc_pin", "pidpbc_pin.assumptions", "pidpbc_pin.models"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "pidpbc_pin",
+        "pidpbc_pin.assumptions",
+        "pidpbc_pin.models",
+        "pidpbc_pin.protocols",
+        "pidpbc_pin.scenarios",
+    ],
+)
 def test_docstring_examples_run(module):
     mod = importlib.import_module(module)
     result = doctest.testmod(mod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
