@@ -853,7 +853,7 @@ def simulate_many(
 ) -> BatchResult:
     """Run independent closed loops ``simulate(ctrl, q0s[i], v0=v0s[i], **kwargs, ...)``.
 
-    Each run i is the closed loop of :func:`~pidpbc_pin.simulate` (eq. lagr with the
+    Each run i is the closed loop of :func:`~pidpbc_pin.simulate` (eq. (1) [lagr] with the
     controller's torque) from :math:`(q_0^{(i)}, \\dot q_0^{(i)})`, with the keywords
     ``kwargs`` common to all runs and the run's own variations. The runs are made on joblib's
     local worker processes, or on a Dask cluster, several per task; the table comes back in

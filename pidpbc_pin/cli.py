@@ -545,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs=2,
         type=float,
         metavar=("A", "B"),
-        help="filtered derivative of eq. appdif with constants a, b [1/s]",
+        help="filtered derivative of eq. (17) [appdif] with constants a, b [1/s]",
     )
     s.add_argument("--control-period", type=float, help="sampled-data control period [s]")
     s.add_argument("--out", required=True, help="output directory")

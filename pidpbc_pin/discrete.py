@@ -8,16 +8,17 @@ until the next tick (zero-order hold). Each tick does what the engine's sampled-
 .. math::
 
     y_{d,k} = k_a \\dot q_{a,k} + (k_a - k_u)\\, m_{aa}^{-1} m_{au}(q_{u,k})\\, \\dot q_{u,k}
-    \\quad\\text{(eq. yd1)},
+    \\quad\\text{(eq. (13) [yd1])},
 
     z_{1,k} = z_{1,k-1} + \\tfrac{dt}{2}\\,(y_{d,k-1} + y_{d,k})
-    \\quad\\text{(Tustin rule for } \\dot z_1 = y_d\\text{, eq. pidcon1)},
+    \\quad\\text{(Tustin rule for } \\dot z_1 = y_d\\text{, eq. (11) [pidcon1])},
 
     K(q_{u,k})\\, u_k = -K_P y_{d,k} - K_I z_{1,k} - S(q_k, \\dot q_k), \\qquad
-    \\tau_k = u_k + \\nabla V_a(q_{a,k}) \\quad\\text{(eqs. bark, bark0, bfS, utau)},
+    \\tau_k = u_k + \\nabla V_a(q_{a,k})
+    \\quad\\text{(eqs. (14) [bark], (15) [bark0], (16) [bfS], (4) [utau])},
 
-with :math:`z_{1,0}` of eq. z10 (``ctrl.initial_integrator(q_0)``) and no update at the first
-tick. With ``derivative="filtered"`` the filter of eq. appdif is updated by its Tustin
+with :math:`z_{1,0}` of eq. (26) [z10] (``ctrl.initial_integrator(q_0)``) and no update at the first
+tick. With ``derivative="filtered"`` the filter of eq. (17) [appdif] is updated by its Tustin
 discretisation, :math:`z_{2,k} = [(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})]/(1 + a)`,
 :math:`a = b\\,dt/2`. A set-point change (:meth:`DiscretePIDPBC.set_q_star`) makes z1 jump by
 ``ctrl.integrator_jump`` at once; the torque changes at the next tick.
@@ -29,9 +30,9 @@ to another process.
 
 **Saturation and anti-windup.** With ``torque_limits`` the torque is clipped to
 [lower, upper]. The PID-PBC's integrator is special: along the loop
-:math:`z_1 - k_a q_a - (k_a - k_u) V_N(q_u)` is constant (eq. z11), so z1 does not
+:math:`z_1 - k_a q_a - (k_a - k_u) V_N(q_u)` is constant (eq. (24) [z11]), so z1 does not
 accumulate an error while the actuator saturates the way a classic PI integrator does; but
-its constant fixes the equilibrium (eq. z10), so any scheme that alters z1 for good would
+its constant fixes the equilibrium (eq. (26) [z10]), so any scheme that alters z1 for good would
 make the loop regulate to another point. The anti-windup here is therefore **conditional
 integration with resynchronisation** (``anti_windup="conditional"``, the default):
 
@@ -304,7 +305,7 @@ class DiscretePIDPBC:
 
     @property
     def z2(self) -> np.ndarray | None:
-        """The filter state (m,) of eq. appdif, or None for the exact derivative."""
+        """The filter state (m,) of eq. (17) [appdif], or None for the exact derivative."""
         return None if self._z2 is None else self._z2.copy()
 
     @property
@@ -320,7 +321,7 @@ class DiscretePIDPBC:
         z1: ArrayLike | None = None,
         z2: ArrayLike | None = None,
     ) -> None:
-        """Start again from (q0, v0): z1 = ``initial_integrator(q0)`` (eq. z10) unless given,
+        """Start again from (q0, v0): z1 = ``initial_integrator(q0)`` (eq. (26) [z10]) unless given,
         z2 = ``initial_filter_state(q0, v0)`` (filtered derivative) unless given.
 
         Args:
@@ -452,7 +453,7 @@ class DiscretePIDPBC:
     def _advance(
         self, terms: _Dynamics | None, q: np.ndarray, v: np.ndarray, first: bool
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(y_d at (q, v), eq. yd1; the paper's integrator after the Tustin step)."""
+        """(y_d at (q, v), eq. (13) [yd1]; the paper's integrator after the Tustin step)."""
         h = 0.5 * self.dt
         # (unused at the first tick, before which there is no previous output)
         y_prev = self._z1_pid if first or self._y_prev is None else self._y_prev
@@ -488,7 +489,7 @@ class DiscretePIDPBC:
         z1: np.ndarray,
         z2: np.ndarray | None,
     ) -> np.ndarray:
-        """tau of eq. bark (or appdif) for the integrator value z1."""
+        """tau of eq. (14) [bark] (or (17) [appdif]) for the integrator value z1."""
         c = self._ctrl
         if terms is None:
             return np.asarray(c.evaluate(q, v, z1, z2)[0], dtype=float)

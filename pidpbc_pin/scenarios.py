@@ -48,7 +48,7 @@ class Scenario:
         name: short label.
         reference: where the paper describes it.
         model: name of the bundled model (:func:`pidpbc_pin.load_model`).
-        gains: the PID-PBC gains (eq. pidcon1, yd).
+        gains: the PID-PBC gains (eqs. (11) [pidcon1], (12) [yd]).
         q_star: the first equilibrium q* (n,).
         q0: initial configuration q(0) (n,).
         v0: initial velocity qdot(0) (n,).

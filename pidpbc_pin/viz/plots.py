@@ -2,11 +2,11 @@
 
 The paper shows, for each gain sweep of its Sec. 6 example, the positions ``q(t)`` (Figs. 3,
 6, 9), the velocities ``qdot(t)`` (Figs. 4, 7, 10) and the input ``u(t)`` together with the
-nonlinear gain ``K(q_u)`` of eq. (bark0) (Figs. 5, 8, 11). The functions here draw the same
+nonlinear gain ``K(q_u)`` of eq. (15) [bark0] (Figs. 5, 8, 11). The functions here draw the same
 quantities for any robot, one axes per coordinate, unactuated coordinates ``q_u`` first:
 
 - :func:`plot_positions`, :func:`plot_velocities`, :func:`plot_input`,
-  :func:`plot_lyapunov` (``H_d`` and ``U`` of eq. (uequhd), which must not increase),
+  :func:`plot_lyapunov` (``H_d`` and ``U`` of eq. (30) [uequhd], which must not increase),
 - :func:`plot_trajectory` (all of them in one figure),
 - :func:`plot_sweep` (several trajectories overlaid, e.g. a sweep of ``k_a``),
 - :func:`save_figure` (one call to write PNG, PDF or SVG).
@@ -636,7 +636,7 @@ def plot_input(
     title: str | None = None,
     robot: Robot | None = None,
 ) -> Figure:
-    """Input u(t) and the nonlinear gain K(q_u(t)) of eq. (bark0) (Figs. 5, 8, 11).
+    """Input u(t) and the nonlinear gain K(q_u(t)) of eq. (15) [bark0] (Figs. 5, 8, 11).
 
     One axes per actuated coordinate with u_j [N] (prismatic) or [N m] (revolute), then one
     with K(q_u) when m = 1, or det K(q_u) when m > 1 (the well-posedness condition A5 asks
@@ -645,7 +645,7 @@ def plot_input(
     Args:
         traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
         show_tau: also draw the applied generalised force tau (dotted), which differs from u
-            by the cancelled potential term of eq. (utau).
+            by the cancelled potential term of eq. (4) [utau].
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
@@ -665,7 +665,7 @@ def plot_lyapunov(
     title: str | None = None,
     robot: Robot | None = None,
 ) -> Figure:
-    """H_d(t) and U(t) [J], which the theory says never increase (eq. dotu, uequhd).
+    """H_d(t) and U(t) [J], which the theory says never increase (eqs. (29) [dotu], (30) [uequhd]).
 
     For a controller without them (e.g. :class:`~pidpbc_pin.LQR`), V(t) of its own
     ``lyapunov(q, v)`` at the set point in force, checked the same way.
