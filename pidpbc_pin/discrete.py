@@ -60,8 +60,9 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from . import _kernels, validation
 from .errors import ConfigurationError
+from .robot import symmetrize_upper
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -159,7 +160,7 @@ def _output_numpy(
     y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u, z1 + h (y_prev + y_d) (z1 at the first tick).
     """
     pa, pu = idx[s:], idx[:s]
-    sym = np.triu(M_upper) + np.triu(M_upper, 1).T
+    sym = symmetrize_upper(M_upper)
     m_aa, m_au = sym[np.ix_(pa, pa)], sym[np.ix_(pa, pu)]
     y = (ka - ku) * np.linalg.solve(m_aa, m_au @ v[:s]) + ka * v[s:]
     return y, (z1.copy() if first else z1 + h * (y_prev + y))
@@ -244,13 +245,13 @@ class DiscretePIDPBC:
         torque_limits: TorqueLimits = None,
         anti_windup: str | None = "conditional",
     ) -> None:
-        from .controller import PIDPBC, _positive
+        from .controller import PIDPBC
 
         if not isinstance(controller, PIDPBC):
             raise ConfigurationError(
                 f"controller must be a pidpbc_pin.PIDPBC, got {type(controller).__name__}"
             )
-        dt = _positive("dt", dt)
+        dt = validation.positive("dt", dt)
         if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
             raise ConfigurationError(
                 f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s"
@@ -328,22 +329,21 @@ class DiscretePIDPBC:
             q0: configuration (n,) [m]/[rad]; v0: velocity (n,), default zero.
             z1, z2: explicit initial states (m,) instead of the defaults.
         """
-        from .controller import _state_vector
-
+        state_vector = validation.state_vector
         c = self._ctrl
         robot = c.robot
-        q0 = _state_vector(robot, q0, "q0")
-        v0 = np.zeros(self._n) if v0 is None else _state_vector(robot, v0, "v0")
+        q0 = state_vector(robot, q0, "q0")
+        v0 = np.zeros(self._n) if v0 is None else state_vector(robot, v0, "v0")
         z1v = (
             np.asarray(c.initial_integrator(q0), dtype=float)
             if z1 is None
-            else _state_vector(robot, np.atleast_1d(z1) if _numeric(z1) else z1, "z1", self._m)
+            else state_vector(robot, np.atleast_1d(z1) if _numeric(z1) else z1, "z1", self._m)
         )
         if c.derivative == "filtered":
             z2v = (
                 np.asarray(c.initial_filter_state(q0, v0), dtype=float)
                 if z2 is None
-                else _state_vector(robot, np.atleast_1d(z2) if _numeric(z2) else z2, "z2", self._m)
+                else state_vector(robot, np.atleast_1d(z2) if _numeric(z2) else z2, "z2", self._m)
             )
         elif z2 is not None:
             raise ConfigurationError("z2 is only for derivative='filtered'")
@@ -428,27 +428,11 @@ class DiscretePIDPBC:
 
     # ------------------------------------------------------------------ the law
     def _vector(self, x: object, what: str) -> np.ndarray:
-        if (
-            type(x) is np.ndarray
-            and x.dtype == np.float64
-            and x.shape == (self._n,)
-            and math.isfinite(x.dot(x))
-        ):
-            return x
-        from .controller import _state_vector
-
-        return _state_vector(self._ctrl.robot, x, what)
+        return self._ctrl.robot.check_vector(x, what)
 
     def _dynamics(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
         """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
-        robot = self._ctrl.robot
-        model, data = robot.model, robot.data
-        qp = robot._configuration(q)
-        Mu = pin.crba(model, data, qp)
-        C = pin.computeCoriolisMatrix(model, data, qp, robot._to_tangent(v))
-        gp = pin.computeGeneralizedGravity(model, data, qp)
-        spring = robot._k * (q - robot._rest) if robot._has_springs else self._ctrl._zero_n
-        return Mu, C, gp, spring
+        return self._ctrl.robot.pinocchio_terms(q, v)
 
     def _advance(
         self, terms: _Dynamics | None, q: np.ndarray, v: np.ndarray, first: bool
@@ -463,7 +447,7 @@ class DiscretePIDPBC:
         c = self._ctrl
         return _output_compiled(
             terms[0],
-            c.robot._idx,
+            c.robot.velocity_index,
             v,
             self._s,
             c.gains.ka,
@@ -477,8 +461,9 @@ class DiscretePIDPBC:
     def _kernel(self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray) -> tuple[Any, ...]:
         c = self._ctrl
         Mu, C, gp, spring = terms
+        params, gains = c.kernel_parameters
         return _kernels.torque_exact_compiled(
-            Mu, C, gp, spring, c.robot._idx, v, z1, c._kparams, c._kgains
+            Mu, C, gp, spring, c.robot.velocity_index, v, z1, params, gains
         )
 
     def _law(
@@ -494,7 +479,7 @@ class DiscretePIDPBC:
         if terms is None:
             return np.asarray(c.evaluate(q, v, z1, z2)[0], dtype=float)
         tau, detK, _ = self._kernel(terms, v, z1)
-        c._check_det(q, detK)
+        c.check_det(q, detK)
         return tau
 
 

@@ -295,7 +295,7 @@ class CameraView:
     fov_deg: float | None = None
 
     def __post_init__(self) -> None:
-        from .._checks import number, vector
+        from ..validation import number, vector
 
         target = tuple(float(x) for x in vector("camera target", self.target, 3))
         position = tuple(float(x) for x in vector("camera position", self.position, 3))
@@ -456,8 +456,8 @@ def fit_camera(
     Returns:
         The :class:`CameraView`.
     """
-    from .._checks import number, vector
     from ..robot import Robot
+    from ..validation import number, vector
 
     if not isinstance(robot, Robot):
         raise ConfigurationError(
@@ -512,7 +512,7 @@ def _robot_of(
             f"cannot tell which robot moves in this {type(traj_or_robot).__name__}: it has no "
             ".controller.robot (e.g. after Trajectory.load_npz); pass robot=..."
         )
-    return robot, cast("TrajectoryLike", traj_or_robot)
+    return robot, traj_or_robot
 
 
 def _samples(
