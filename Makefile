@@ -41,10 +41,11 @@ lint: $(STAMP)
 
 # The HTML documentation, warnings as errors. The notebooks are executed during the build;
 # DOCS_EXECUTE=off renders them without running them (the test suite executes them anyway).
+# -E: a fresh build each time, so that warnings of unchanged pages are not hidden.
 DOCS_EXECUTE ?= force
 docs: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,fast,docs]"
-	PIDPBC_DOCS_EXECUTE=$(DOCS_EXECUTE) $(BIN)/sphinx-build -W --keep-going -q -b html docs docs/_build/html
+	PIDPBC_DOCS_EXECUTE=$(DOCS_EXECUTE) $(BIN)/sphinx-build -E -W --keep-going -q -b html docs docs/_build/html
 
 clean:
 	rm -rf $(VENV) out build *.egg-info docs/_build docs/notebooks
