@@ -8,16 +8,17 @@ until the next tick (zero-order hold). Each tick does what the engine's sampled-
 .. math::
 
     y_{d,k} = k_a \\dot q_{a,k} + (k_a - k_u)\\, m_{aa}^{-1} m_{au}(q_{u,k})\\, \\dot q_{u,k}
-    \\quad\\text{(eq. yd1)},
+    \\quad\\text{(eq. (13) [yd1])},
 
     z_{1,k} = z_{1,k-1} + \\tfrac{dt}{2}\\,(y_{d,k-1} + y_{d,k})
-    \\quad\\text{(Tustin rule for } \\dot z_1 = y_d\\text{, eq. pidcon1)},
+    \\quad\\text{(Tustin rule for } \\dot z_1 = y_d\\text{, eq. (11) [pidcon1])},
 
     K(q_{u,k})\\, u_k = -K_P y_{d,k} - K_I z_{1,k} - S(q_k, \\dot q_k), \\qquad
-    \\tau_k = u_k + \\nabla V_a(q_{a,k}) \\quad\\text{(eqs. bark, bark0, bfS, utau)},
+    \\tau_k = u_k + \\nabla V_a(q_{a,k})
+    \\quad\\text{(eqs. (14) [bark], (15) [bark0], (16) [bfS], (4) [utau])},
 
-with :math:`z_{1,0}` of eq. z10 (``ctrl.initial_integrator(q_0)``) and no update at the first
-tick. With ``derivative="filtered"`` the filter of eq. appdif is updated by its Tustin
+with :math:`z_{1,0}` of eq. (26) [z10] (``ctrl.initial_integrator(q_0)``) and no update at the first
+tick. With ``derivative="filtered"`` the filter of eq. (17) [appdif] is updated by its Tustin
 discretisation, :math:`z_{2,k} = [(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})]/(1 + a)`,
 :math:`a = b\\,dt/2`. A set-point change (:meth:`DiscretePIDPBC.set_q_star`) makes z1 jump by
 ``ctrl.integrator_jump`` at once; the torque changes at the next tick.
@@ -29,9 +30,9 @@ to another process.
 
 **Saturation and anti-windup.** With ``torque_limits`` the torque is clipped to
 [lower, upper]. The PID-PBC's integrator is special: along the loop
-:math:`z_1 - k_a q_a - (k_a - k_u) V_N(q_u)` is constant (eq. z11), so z1 does not
+:math:`z_1 - k_a q_a - (k_a - k_u) V_N(q_u)` is constant (eq. (24) [z11]), so z1 does not
 accumulate an error while the actuator saturates the way a classic PI integrator does; but
-its constant fixes the equilibrium (eq. z10), so any scheme that alters z1 for good would
+its constant fixes the equilibrium (eq. (26) [z10]), so any scheme that alters z1 for good would
 make the loop regulate to another point. The anti-windup here is therefore **conditional
 integration with resynchronisation** (``anti_windup="conditional"``, the default):
 
@@ -54,7 +55,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import numpy as np
 import pinocchio as pin
@@ -62,6 +63,18 @@ import pinocchio as pin
 from . import _kernels, validation
 from .errors import ConfigurationError
 from .robot import symmetrize_upper
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .controller import PIDPBC
+    from .robot import Robot
+
+#: What ``torque_limits`` accepts: None, "urdf", a bound b (scalar or (m,)) for [-b, b], or a
+#: pair (lower, upper) of (m,) arrays [N or N m].
+TorqueLimits: TypeAlias = "str | ArrayLike | tuple[ArrayLike, ArrayLike] | None"
+#: One evaluation of the dynamics: (M upper triangle, C, gravity, spring force).
+_Dynamics: TypeAlias = "tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]"
 
 __all__ = ["ANTI_WINDUP", "DT_RANGE", "DiscretePIDPBC"]
 
@@ -72,7 +85,7 @@ ANTI_WINDUP = ("conditional", None)
 DT_RANGE = (1e-6, 10.0)
 
 
-def _private_controller(ctrl: Any) -> Any:
+def _private_controller(ctrl: PIDPBC) -> PIDPBC:
     """A shallow copy of ``ctrl`` whose robot has private copies of every ``pin.Data``."""
     robot = copy.copy(ctrl.robot)
     for name, value in list(vars(robot).items()):
@@ -83,7 +96,7 @@ def _private_controller(ctrl: Any) -> Any:
     return clone
 
 
-def _limits(torque_limits: Any, robot: Any) -> tuple[np.ndarray, np.ndarray] | None:
+def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.ndarray] | None:
     """(lower, upper), each (m,), from None, "urdf", a bound b (+-b) or a pair (lower, upper)."""
     if torque_limits is None:
         return None
@@ -93,9 +106,12 @@ def _limits(torque_limits: Any, robot: Any) -> tuple[np.ndarray, np.ndarray] | N
         f"[-b, b], or a pair (lower, upper) of ({m},) arrays [N] or [N m]"
     )
     if isinstance(torque_limits, str) and torque_limits == "urdf":
-        effort = np.asarray(robot.effort_limits, dtype=float)[robot.s:]
-        bad = [j for j, e in zip(robot.actuated_joints, effort, strict=True)
-               if not (math.isfinite(e) and e > 0)]
+        effort = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
+        bad = [
+            j
+            for j, e in zip(robot.actuated_joints, effort, strict=True)
+            if not (math.isfinite(e) and e > 0)
+        ]
         if bad:
             raise ConfigurationError(
                 "torque_limits='urdf' needs a finite positive <limit effort> on every actuated "
@@ -129,8 +145,16 @@ def _limits(torque_limits: Any, robot: Any) -> tuple[np.ndarray, np.ndarray] | N
 
 
 def _output_numpy(
-    M_upper: np.ndarray, idx: np.ndarray, v: np.ndarray, s: int, ka: float, ku: float,
-    z1: np.ndarray, y_prev: np.ndarray, h: float, first: bool,
+    M_upper: np.ndarray,
+    idx: np.ndarray,
+    v: np.ndarray,
+    s: int,
+    ka: float,
+    ku: float,
+    z1: np.ndarray,
+    y_prev: np.ndarray,
+    h: float,
+    first: bool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(y_d, z1 after the Tustin step) from the upper triangle crba fills:
     y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u, z1 + h (y_prev + y_d) (z1 at the first tick).
@@ -147,7 +171,7 @@ if _kernels.torque_exact_compiled is not None:  # pragma: no branch - numba inst
     import numba
 
     @numba.njit(cache=True)
-    def _output_nb(M_upper, idx, v, s, ka, ku, z1, y_prev, h, first):  # type: ignore[no-untyped-def]
+    def _output_nb(M_upper, idx, v, s, ka, ku, z1, y_prev, h, first):
         # explicit loops (Gaussian elimination with partial pivoting on m_aa w = m_au v_u):
         # at these sizes a BLAS or LAPACK call costs more than the arithmetic
         n = idx.shape[0]
@@ -215,10 +239,10 @@ class DiscretePIDPBC:
 
     def __init__(
         self,
-        controller: Any,
-        dt: Any,
+        controller: PIDPBC,
+        dt: float,
         *,
-        torque_limits: Any = None,
+        torque_limits: TorqueLimits = None,
         anti_windup: str | None = "conditional",
     ) -> None:
         from .controller import PIDPBC
@@ -230,8 +254,7 @@ class DiscretePIDPBC:
         dt = validation.positive("dt", dt)
         if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
             raise ConfigurationError(
-                f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, "
-                f"{DT_RANGE[1]:g}] s"
+                f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s"
             )
         if anti_windup not in ANTI_WINDUP or isinstance(anti_windup, bool):
             raise ConfigurationError(
@@ -262,7 +285,7 @@ class DiscretePIDPBC:
         )
 
     @property
-    def controller(self) -> Any:
+    def controller(self) -> PIDPBC:
         """The (private copy of the) controller of the set point in force."""
         return self._ctrl
 
@@ -283,7 +306,7 @@ class DiscretePIDPBC:
 
     @property
     def z2(self) -> np.ndarray | None:
-        """The filter state (m,) of eq. appdif, or None for the exact derivative."""
+        """The filter state (m,) of eq. (17) [appdif], or None for the exact derivative."""
         return None if self._z2 is None else self._z2.copy()
 
     @property
@@ -291,8 +314,15 @@ class DiscretePIDPBC:
         """(lower, upper) (m,) each, or None."""
         return self._limits
 
-    def reset(self, q0: Any, v0: Any = None, *, z1: Any = None, z2: Any = None) -> None:
-        """Start again from (q0, v0): z1 = ``initial_integrator(q0)`` (eq. z10) unless given,
+    def reset(
+        self,
+        q0: ArrayLike,
+        v0: ArrayLike | None = None,
+        *,
+        z1: ArrayLike | None = None,
+        z2: ArrayLike | None = None,
+    ) -> None:
+        """Start again from (q0, v0): z1 = ``initial_integrator(q0)`` (eq. (26) [z10]) unless given,
         z2 = ``initial_filter_state(q0, v0)`` (filtered derivative) unless given.
 
         Args:
@@ -325,7 +355,7 @@ class DiscretePIDPBC:
         self.ticks = 0
         self.saturated = self.frozen = False
 
-    def set_q_star(self, q_star: Any) -> np.ndarray:
+    def set_q_star(self, q_star: ArrayLike) -> np.ndarray:
         """Change the set point now: z1 jumps by ``integrator_jump`` (returned, (m,)).
 
         The new set point is validated (Prop. 2) as :meth:`PIDPBC.with_setpoint` does; this
@@ -340,7 +370,7 @@ class DiscretePIDPBC:
         return jump
 
     # ------------------------------------------------------------------ one tick
-    def step(self, q: Any, v: Any) -> np.ndarray:
+    def step(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """The torque (m,) [N]/[N m] to hold until the next tick, for the measured (q, v).
 
         Raises:
@@ -374,7 +404,13 @@ class DiscretePIDPBC:
         return tau
 
     def _clamp(
-        self, terms: Any, q: np.ndarray, v: np.ndarray, y: np.ndarray, z2: Any, first: bool,
+        self,
+        terms: _Dynamics | None,
+        q: np.ndarray,
+        v: np.ndarray,
+        y: np.ndarray,
+        z2: np.ndarray | None,
+        first: bool,
         tau_pid: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Conditional integration of the applied z1 while the torque of the paper's
@@ -391,28 +427,38 @@ class DiscretePIDPBC:
         return z1_new, tau_new, False
 
     # ------------------------------------------------------------------ the law
-    def _vector(self, x: Any, what: str) -> np.ndarray:
+    def _vector(self, x: object, what: str) -> np.ndarray:
         return self._ctrl.robot.check_vector(x, what)
 
-    def _dynamics(self, q: np.ndarray, v: np.ndarray) -> tuple[Any, Any, Any, Any]:
+    def _dynamics(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
         """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
         return self._ctrl.robot.pinocchio_terms(q, v)
 
     def _advance(
-        self, terms: Any, q: np.ndarray, v: np.ndarray, first: bool
+        self, terms: _Dynamics | None, q: np.ndarray, v: np.ndarray, first: bool
     ) -> tuple[np.ndarray, np.ndarray]:
-        """(y_d at (q, v), eq. yd1; the paper's integrator after the Tustin step)."""
+        """(y_d at (q, v), eq. (13) [yd1]; the paper's integrator after the Tustin step)."""
         h = 0.5 * self.dt
-        y_prev = self._z1_pid if first else self._y_prev  # (unused at the first tick)
+        # (unused at the first tick, before which there is no previous output)
+        y_prev = self._z1_pid if first or self._y_prev is None else self._y_prev
         if terms is None:
             y = np.asarray(self._ctrl.y_d(q, v), dtype=float)
             return y, (self._z1_pid.copy() if first else self._z1_pid + h * (y_prev + y))
         c = self._ctrl
-        return _output_compiled(terms[0], c.robot.velocity_index, v, self._s, c.gains.ka,
-                                c.gains.ku,
-                                self._z1_pid, y_prev, h, first)
+        return _output_compiled(
+            terms[0],
+            c.robot.velocity_index,
+            v,
+            self._s,
+            c.gains.ka,
+            c.gains.ku,
+            self._z1_pid,
+            y_prev,
+            h,
+            first,
+        )
 
-    def _kernel(self, terms: Any, v: np.ndarray, z1: np.ndarray) -> Any:
+    def _kernel(self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray) -> tuple[Any, ...]:
         c = self._ctrl
         Mu, C, gp, spring = terms
         params, gains = c.kernel_parameters
@@ -420,8 +466,15 @@ class DiscretePIDPBC:
             Mu, C, gp, spring, c.robot.velocity_index, v, z1, params, gains
         )
 
-    def _law(self, terms: Any, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: Any) -> Any:
-        """tau of eq. bark (or appdif) for the integrator value z1."""
+    def _law(
+        self,
+        terms: _Dynamics | None,
+        q: np.ndarray,
+        v: np.ndarray,
+        z1: np.ndarray,
+        z2: np.ndarray | None,
+    ) -> np.ndarray:
+        """tau of eq. (14) [bark] (or (17) [appdif]) for the integrator value z1."""
         c = self._ctrl
         if terms is None:
             return np.asarray(c.evaluate(q, v, z1, z2)[0], dtype=float)
@@ -430,6 +483,5 @@ class DiscretePIDPBC:
         return tau
 
 
-
-def _numeric(x: Any) -> bool:
+def _numeric(x: object) -> bool:
     return isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)

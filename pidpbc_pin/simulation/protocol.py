@@ -26,11 +26,14 @@ is missing.
 
 from __future__ import annotations
 
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 
 from ..errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from ..protocols import RobotLike
 
 __all__ = [
     "REQUIRED_MEMBERS",
@@ -65,8 +68,10 @@ class Controller(Protocol):
         state_size: size of the controller state xi (0 for a static feedback).
     """
 
-    robot: object
     q_star: np.ndarray
+
+    @property
+    def robot(self) -> RobotLike: ...
 
     @property
     def state_size(self) -> int: ...
