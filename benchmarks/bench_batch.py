@@ -58,8 +58,13 @@ def same(a: pp.BatchResult, b: pp.BatchResult) -> bool:
     )
 
 
-def measure(label: str, run: Callable[..., pp.BatchResult], q0s: np.ndarray,
-            warm: np.ndarray | None, reference: pp.BatchResult | None) -> dict:
+def measure(
+    label: str,
+    run: Callable[..., pp.BatchResult],
+    q0s: np.ndarray,
+    warm: np.ndarray | None,
+    reference: pp.BatchResult | None,
+) -> dict:
     start = 0.0
     if warm is not None:
         t0 = time.perf_counter()
@@ -72,13 +77,22 @@ def measure(label: str, run: Callable[..., pp.BatchResult], q0s: np.ndarray,
     worker_cpu = float(np.sum(res.cpu_time)) if res.backend != "serial" else 0.0
     # on idle cores: the workers share the runs' CPU time, the parent adds its own
     idle = (worker_cpu / res.workers + parent_cpu) / len(res)
-    row = {"label": label, "result": res, "rate": rate, "startup": start,
-           "projected": start + PROJECTED_RUNS / rate, "idle": start + PROJECTED_RUNS * idle,
-           "cores": (worker_cpu + parent_cpu) / res.elapsed,
-           "same": True if reference is None else same(reference, res)}
-    print(f"  {label:<34} {res.elapsed:8.2f} s  {rate:8.1f} runs/s  start-up {start:5.2f} s  "
-          f"chunk {res.chunk_size:3d}  cores used {row['cores']:.2f}  equal to serial: "
-          f"{row['same']}", flush=True)
+    row = {
+        "label": label,
+        "result": res,
+        "rate": rate,
+        "startup": start,
+        "projected": start + PROJECTED_RUNS / rate,
+        "idle": start + PROJECTED_RUNS * idle,
+        "cores": (worker_cpu + parent_cpu) / res.elapsed,
+        "same": True if reference is None else same(reference, res),
+    }
+    print(
+        f"  {label:<34} {res.elapsed:8.2f} s  {rate:8.1f} runs/s  start-up {start:5.2f} s  "
+        f"chunk {res.chunk_size:3d}  cores used {row['cores']:.2f}  equal to serial: "
+        f"{row['same']}",
+        flush=True,
+    )
     return row
 
 
@@ -97,43 +111,74 @@ def main(argv: Sequence[str] | None = None) -> int:
     ctrl = pp.PIDPBC(robot, GAINS, np.zeros(2), cancel_potential=False)
     q0s, warm = grid(k), grid(2)
     common = {"t_final": a.t_final, "n_out": a.n_out, "progress": False}
-    print(f"simulate_many on {robot.name}: {len(q0s)} runs ({k} x {k} grid), "
-          f"{a.t_final:g} s each, {a.n_out} samples, {a.workers} workers")
+    print(
+        f"simulate_many on {robot.name}: {len(q0s)} runs ({k} x {k} grid), "
+        f"{a.t_final:g} s each, {a.n_out} samples, {a.workers} workers"
+    )
     pp.simulate(ctrl, q0s[0], t_final=0.1, n_out=2)  # compiled kernels loaded here too
 
-    rows = [measure("serial (n_jobs=1)",
-                    lambda q: pp.simulate_many(ctrl, q, n_jobs=1, **common), q0s, None, None)]
+    rows = [
+        measure(
+            "serial (n_jobs=1)",
+            lambda q: pp.simulate_many(ctrl, q, n_jobs=1, **common),
+            q0s,
+            None,
+            None,
+        )
+    ]
     ref = rows[0]["result"]
-    rows.append(measure(f"joblib, {a.workers} processes",
-                        lambda q: pp.simulate_many(ctrl, q, n_jobs=a.workers, **common),
-                        q0s, warm, ref))
+    rows.append(
+        measure(
+            f"joblib, {a.workers} processes",
+            lambda q: pp.simulate_many(ctrl, q, n_jobs=a.workers, **common),
+            q0s,
+            warm,
+            ref,
+        )
+    )
     if not a.no_unchunked:
-        rows.append(measure(f"joblib, {a.workers} processes, 1 run/task",
-                            lambda q: pp.simulate_many(ctrl, q, n_jobs=a.workers, chunk_size=1,
-                                                       **common), q0s, warm, ref))
+        rows.append(
+            measure(
+                f"joblib, {a.workers} processes, 1 run/task",
+                lambda q: pp.simulate_many(ctrl, q, n_jobs=a.workers, chunk_size=1, **common),
+                q0s,
+                warm,
+                ref,
+            )
+        )
     if not a.no_dask:
         rows += dask_rows(ctrl, q0s, warm, ref, a.workers, common)
 
     serial = rows[0]["rate"]
     cpu = float(np.mean(ref.cpu_time))
-    print(f"\noutcomes: {ref.counts()}; a serial run: {1e3 * np.mean(ref.wall_time):.1f} ms "
-          f"wall, {1e3 * cpu:.1f} ms CPU, {np.mean(ref.nfev):.0f} vector-field evaluations "
-          f"(mean); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    print(
+        f"\noutcomes: {ref.counts()}; a serial run: {1e3 * np.mean(ref.wall_time):.1f} ms "
+        f"wall, {1e3 * cpu:.1f} ms CPU, {np.mean(ref.nfev):.0f} vector-field evaluations "
+        f"(mean); load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores"
+    )
     for status in ref.counts():
         sel = np.array([s == status for s in ref.status])
-        print(f"  {status}: {sel.sum()} runs, {1e3 * np.mean(ref.cpu_time[sel]):.1f} ms CPU, "
-              f"{np.mean(ref.nfev[sel]):.0f} evaluations, t_end {np.mean(ref.t_end[sel]):.3g} s "
-              "(mean)")
-    print(f"{'backend':<36} {'runs/s':>8} {'x serial':>9} {'10^4 runs':>11} "
-          f"{'idle cores':>12} {'CPU/run':>9}")
+        print(
+            f"  {status}: {sel.sum()} runs, {1e3 * np.mean(ref.cpu_time[sel]):.1f} ms CPU, "
+            f"{np.mean(ref.nfev[sel]):.0f} evaluations, t_end {np.mean(ref.t_end[sel]):.3g} s "
+            "(mean)"
+        )
+    print(
+        f"{'backend':<36} {'runs/s':>8} {'x serial':>9} {'10^4 runs':>11} "
+        f"{'idle cores':>12} {'CPU/run':>9}"
+    )
     for r in rows:
         res = r["result"]
-        print(f"{r['label']:<36} {r['rate']:8.1f} {r['rate'] / serial:9.2f} "
-              f"{r['projected'] / 60:7.2f} min {r['idle'] / 60:8.2f} min "
-              f"{1e3 * np.mean(res.cpu_time):6.1f} ms")
-    print("(10^4 runs: start-up + 10^4 / measured rate; idle cores: start-up + 10^4 x (CPU "
-          "time of a run in its worker / workers + the caller's CPU time per run), the wall "
-          "time on cores no other work shares)")
+        print(
+            f"{r['label']:<36} {r['rate']:8.1f} {r['rate'] / serial:9.2f} "
+            f"{r['projected'] / 60:7.2f} min {r['idle'] / 60:8.2f} min "
+            f"{1e3 * np.mean(res.cpu_time):6.1f} ms"
+        )
+    print(
+        "(10^4 runs: start-up + 10^4 / measured rate; idle cores: start-up + 10^4 x (CPU "
+        "time of a run in its worker / workers + the caller's CPU time per run), the wall "
+        "time on cores no other work shares)"
+    )
     ok = all(r["same"] for r in rows)
     print("every backend equal to serial bit for bit:", ok)
     return 0 if ok else 1
@@ -146,12 +191,24 @@ def dask_rows(ctrl, q0s, warm, ref, workers, common) -> list[dict]:
         print("  dask: not installed (pip install 'pidpbc_pin[dask]'), skipped")
         return []
     t0 = time.perf_counter()
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with (
+        LocalCluster(
+            n_workers=workers,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster,
+        Client(cluster) as client,
+    ):
         boot = time.perf_counter() - t0
-        row = measure(f"dask LocalCluster, {workers} workers",
-                      lambda q: pp.simulate_many(ctrl, q, backend=client, **common),
-                      q0s, warm, ref)
+        row = measure(
+            f"dask LocalCluster, {workers} workers",
+            lambda q: pp.simulate_many(ctrl, q, backend=client, **common),
+            q0s,
+            warm,
+            ref,
+        )
     row["startup"] += boot
     row["projected"] += boot
     print(f"  (cluster start {boot:.2f} s, counted in its start-up)")

@@ -72,8 +72,9 @@ def measure(name: str, repeats: int, budget: float) -> dict[str, float]:
     pp.check_assumptions(robot, samples=4)
     estimate = (time.perf_counter() - t0) / 4
     samples = int(np.clip(budget / max(estimate, 1e-9), 8, 512))
-    check = _best_per_sample(lambda k: pp.check_assumptions(robot, samples=k, seed=1), samples,
-                             repeats)
+    check = _best_per_sample(
+        lambda k: pp.check_assumptions(robot, samples=k, seed=1), samples, repeats
+    )
     lo, hi = robot.default_domain()
     Q = np.random.default_rng(1).uniform(lo, hi, size=(samples, robot.n))
 
@@ -83,8 +84,7 @@ def measure(name: str, repeats: int, budget: float) -> dict[str, float]:
             del D
 
     dm = _best_per_sample(derivatives, samples, repeats)
-    return {"n": robot.n, "s": robot.s, "m": robot.m, "samples": samples, "check": check,
-            "dM": dm}
+    return {"n": robot.n, "s": robot.s, "m": robot.m, "samples": samples, "check": check, "dM": dm}
 
 
 def fit_exponent(n: np.ndarray, t: np.ndarray) -> tuple[float, float]:
@@ -96,15 +96,18 @@ def fit_exponent(n: np.ndarray, t: np.ndarray) -> tuple[float, float]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--budget", type=float, default=0.5,
-                        help="target seconds per timed run [s]")
+    parser.add_argument(
+        "--budget", type=float, default=0.5, help="target seconds per timed run [s]"
+    )
     parser.add_argument("--fit-from", type=int, default=6, help="smallest n in the fit")
     parser.add_argument("--models", nargs="*", default=list(MODELS))
     args = parser.parse_args(argv)
 
     rows = []
-    print(f"{'model':20s} {'n':>4s} {'s':>3s} {'m':>4s} {'samples':>7s} "
-          f"{'check [ms/sample]':>18s} {'dM/dq alone [ms]':>17s} {'dM share':>8s}")
+    print(
+        f"{'model':20s} {'n':>4s} {'s':>3s} {'m':>4s} {'samples':>7s} "
+        f"{'check [ms/sample]':>18s} {'dM/dq alone [ms]':>17s} {'dM share':>8s}"
+    )
     for name in args.models:
         try:
             r = measure(name, args.repeats, args.budget)
@@ -112,9 +115,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{name:20s} not loaded: {str(exc).splitlines()[0][:150]}", flush=True)
             continue
         rows.append((name, r))
-        print(f"{name:20s} {r['n']:4d} {r['s']:3d} {r['m']:4d} {r['samples']:7d} "
-              f"{r['check'] * 1e3:18.3f} {r['dM'] * 1e3:17.3f} {r['dM'] / r['check']:8.0%}",
-              flush=True)
+        print(
+            f"{name:20s} {r['n']:4d} {r['s']:3d} {r['m']:4d} {r['samples']:7d} "
+            f"{r['check'] * 1e3:18.3f} {r['dM'] * 1e3:17.3f} {r['dM'] / r['check']:8.0%}",
+            flush=True,
+        )
     n = np.array([r["n"] for _, r in rows], dtype=float)
     t = np.array([r["check"] for _, r in rows])
     d = np.array([r["dM"] for _, r in rows])
@@ -122,9 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     if np.count_nonzero(sel) >= 2:
         p, _ = fit_exponent(n[sel], t[sel])
         pd, _ = fit_exponent(n[sel], d[sel])
-        print(f"\ngrowth over n >= {args.fit_from} ({int(sel.sum())} models, "
-              f"n = {int(n[sel].min())}..{int(n[sel].max())}): check ~ n^{p:.2f}, "
-              f"dM/dq alone ~ n^{pd:.2f}")
+        print(
+            f"\ngrowth over n >= {args.fit_from} ({int(sel.sum())} models, "
+            f"n = {int(n[sel].min())}..{int(n[sel].max())}): check ~ n^{p:.2f}, "
+            f"dM/dq alone ~ n^{pd:.2f}"
+        )
     if len(n) >= 2:
         p_all, _ = fit_exponent(n, t)
         print(f"growth over all {len(n)} models: check ~ n^{p_all:.2f}")

@@ -90,7 +90,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     model, data = robot.model, robot.data
     qp = robot.configuration(q)
     tau_full = np.zeros(robot.n)
-    tau_full[robot.s:] = ctrl.torque(q, v, z1)
+    tau_full[robot.s :] = ctrl.torque(q, v, z1)
 
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     try:
@@ -112,14 +112,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         "pin.computeGeneralizedGravity": _best(
             lambda: pin.computeGeneralizedGravity(model, data, qp), args.number, args.repeats
         ),
-        "pin.aba": _best(lambda: pin.aba(model, data, qp, v, tau_full), args.number,
-                         args.repeats),
+        "pin.aba": _best(lambda: pin.aba(model, data, qp, v, tau_full), args.number, args.repeats),
     }
     pin_sum = sum(costs.values())
     t_torque = _best(lambda: ctrl.torque(q, v, z1), args.number, args.repeats)
     t_eval = _best(lambda: ctrl.evaluate(q, v, z1), args.number, args.repeats)
-    t_fd = _best(lambda: robot.forward_dynamics(q, v, tau_full[robot.s:]), args.number,
-                 args.repeats)
+    t_fd = _best(
+        lambda: robot.forward_dynamics(q, v, tau_full[robot.s :]), args.number, args.repeats
+    )
     print("1. one torque evaluation against the Pinocchio calls it needs (same state)")
     for name, c in costs.items():
         print(f"   {name:<32} {c * 1e6:8.2f} us")
@@ -135,27 +135,40 @@ def main(argv: Sequence[str] | None = None) -> int:
     zero = ZeroTorque(robot, GAINS, np.zeros(2), _report=ctrl.report)
 
     def run(c, det_threshold):
-        return pp.simulate(c, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=args.n_out,
-                           det_threshold=det_threshold)
+        return pp.simulate(
+            c,
+            Q0,
+            t_final=T_FINAL,
+            setpoints=SETPOINTS,
+            n_out=args.n_out,
+            det_threshold=det_threshold,
+        )
 
     # The zero-torque pendulum falls through det K = 0 (|q_u - psi| = 41 deg); the event
     # that watches it is switched off in both runs so that they do the same work per step.
     rows = []
-    for label, c, thr in (("closed loop", ctrl, 0.0), ("zero torque", zero, 0.0),
-                          ("closed loop, det K event on", ctrl, 1e-3)):
+    for label, c, thr in (
+        ("closed loop", ctrl, 0.0),
+        ("zero torque", zero, 0.0),
+        ("closed loop, det K event on", ctrl, 1e-3),
+    ):
         wall, traj = _best_run(lambda c=c, thr=thr: run(c, thr), args.run_repeats)
         integ = min(run(c, thr).wall_time for _ in range(args.run_repeats))
         rows.append((label, wall, integ, traj))
-        print(f"   {label:<30} status {traj.status:<8} nfev {traj.nfev:6d}  integration "
-              f"{integ:7.3f} s  whole simulate() {wall:7.3f} s  "
-              f"({integ / traj.nfev * 1e6:6.1f} us per vector-field evaluation)")
+        print(
+            f"   {label:<30} status {traj.status:<8} nfev {traj.nfev:6d}  integration "
+            f"{integ:7.3f} s  whole simulate() {wall:7.3f} s  "
+            f"({integ / traj.nfev * 1e6:6.1f} us per vector-field evaluation)"
+        )
     (_, w_cl, i_cl, tr_cl), (_, w_z, i_z, tr_z), _ = rows
     print("2. 10 s closed-loop run over the same run with zero torque")
     print(f"   integration alone: ratio {i_cl / i_z:.2f}   (aim <= 2)")
     print(f"   whole simulate() with {args.n_out} recorded samples: ratio {w_cl / w_z:.2f}")
     per_cl, per_z = i_cl / tr_cl.nfev, i_z / tr_z.nfev
-    print(f"   per vector-field evaluation: ratio {per_cl / per_z:.2f} "
-          f"(steps differ: nfev {tr_cl.nfev} vs {tr_z.nfev})")
+    print(
+        f"   per vector-field evaluation: ratio {per_cl / per_z:.2f} "
+        f"(steps differ: nfev {tr_cl.nfev} vs {tr_z.nfev})"
+    )
     # the signals are deferred to their first access: time the reading of them all
     read = math.inf
     for _ in range(args.run_repeats):
@@ -164,11 +177,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         for name in SIGNALS:
             getattr(fresh, name)
         read = min(read, time.perf_counter() - t0)
-    print(f"   recording the states at {args.n_out} samples (whole call - integration): "
-          f"{w_cl - i_cl:.4f} s")
-    print(f"   reading the signals {', '.join(SIGNALS)} at {args.n_out} samples: "
-          f"{read:.4f} s ({read / args.n_out * 1e6:.1f} us per sample); whole call and "
-          f"reading over the integration alone: ratio {(w_cl + read) / i_cl:.2f}")
+    print(
+        f"   recording the states at {args.n_out} samples (whole call - integration): "
+        f"{w_cl - i_cl:.4f} s"
+    )
+    print(
+        f"   reading the signals {', '.join(SIGNALS)} at {args.n_out} samples: "
+        f"{read:.4f} s ({read / args.n_out * 1e6:.1f} us per sample); whole call and "
+        f"reading over the integration alone: ratio {(w_cl + read) / i_cl:.2f}"
+    )
     print()
     print("3. real-time factor of the closed loop (simulated / wall time)")
     print(f"   integration alone: {T_FINAL / i_cl:.1f}x   whole simulate(): {T_FINAL / w_cl:.1f}x")

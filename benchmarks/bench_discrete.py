@@ -29,10 +29,14 @@ import pidpbc_pin as pp
 from pidpbc_pin import _kernels
 
 CASES = {
-    "cart_pendulum_incline": (pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
-                              np.array([0.35, -0.6])),
-    "overhead_crane": (pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
-                       np.array([0.2, -0.1, 0.3, -0.2])),
+    "cart_pendulum_incline": (
+        pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
+        np.array([0.35, -0.6]),
+    ),
+    "overhead_crane": (
+        pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
+        np.array([0.2, -0.1, 0.3, -0.2]),
+    ),
 }
 DT = 0.01
 
@@ -70,8 +74,9 @@ def _measure(name: str, number: int, repeats: int) -> None:
     print(f"  step                       {1e6 * t_step:8.2f} us")
     print(f"  Pinocchio calls of a tick  {1e6 * pin_cost:8.2f} us  (crba + Coriolis + gravity)")
     print(f"  step / Pinocchio           {t_step / pin_cost:8.2f}")
-    print(f"  step, saturated            {1e6 * t_sat:8.2f} us  ({t_sat / pin_cost:.2f} x "
-          "Pinocchio)")
+    print(
+        f"  step, saturated            {1e6 * t_sat:8.2f} us  ({t_sat / pin_cost:.2f} x Pinocchio)"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -79,8 +84,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=7, help="timeit repeats (min is kept)")
     ap.add_argument("--number", type=int, default=5000, help="calls per timeit repeat")
     args = ap.parse_args(argv)
-    print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}, "
-          f"compiled kernels (Numba): {_kernels.torque_exact_compiled is not None}")
+    print(
+        f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}, "
+        f"compiled kernels (Numba): {_kernels.torque_exact_compiled is not None}"
+    )
     for name in CASES:
         _measure(name, args.number, args.repeats)
     return 0

@@ -86,8 +86,10 @@ class DrakeLoop:
         self.iq = np.array([j.position_start() for j in joints])
         self.iv = np.array([j.velocity_start() for j in joints])
         if plant.num_positions() != n or plant.num_actuators() != robot.m:
-            raise SystemExit(f"{robot.name}: Drake sees {plant.num_positions()} positions and "
-                             f"{plant.num_actuators()} actuators; expected {n} and {robot.m}")
+            raise SystemExit(
+                f"{robot.name}: Drake sees {plant.num_positions()} positions and "
+                f"{plant.num_actuators()} actuators; expected {n} and {robot.m}"
+            )
         self.B = plant.MakeActuationMatrix()  # (nv, m), Drake's velocity order
         ctx = plant.CreateDefaultContext()
         self._set(ctx, np.zeros(n), np.zeros(n))
@@ -97,8 +99,9 @@ class DrakeLoop:
         if residual > 1e-9:
             raise SystemExit(f"{robot.name}: q = 0 is no equilibrium (residual {residual:.2e})")
         plant.get_actuation_input_port().FixValue(ctx, self.u0)
-        lqr = LinearQuadraticRegulator(plant, ctx, Q, R,
-                                       input_port_index=plant.get_actuation_input_port().get_index())
+        lqr = LinearQuadraticRegulator(
+            plant, ctx, Q, R, input_port_index=plant.get_actuation_input_port().get_index()
+        )
         # the LQR system's output is u = u0 + D (x - x0), D = -K; K is kept in the paper's
         # order (u = u0 - K (x - x0)) to compare with pp.LQR's
         K_drake = -np.asarray(lqr.D())
@@ -154,20 +157,35 @@ class DrakeLoop:
             state = self.plant.GetPositionsAndVelocities(ctx)
             x[k] = np.concatenate([state[self.iq], state[nq + self.iv]])
         t2, c2 = time.perf_counter(), time.process_time()
-        return Run("Drake RK5, LQR", accuracy, x, integrator.get_num_derivative_evaluations(),
-                   t2 - t1, t2 - t0, c2 - c0)
+        return Run(
+            "Drake RK5, LQR",
+            accuracy,
+            x,
+            integrator.get_num_derivative_evaluations(),
+            t2 - t1,
+            t2 - t0,
+            c2 - c0,
+        )
 
 
-def _pp_run(label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float,
-            max_step: float) -> Run:
+def _pp_run(
+    label: str, ctrl, q0: np.ndarray, rtol: float, det_threshold: float, max_step: float
+) -> Run:
     t0, c0 = time.perf_counter(), time.process_time()
-    traj = pp.simulate(ctrl, q0, t_final=T_FINAL, t_eval=T_OUT, rtol=rtol, atol=rtol / 100,
-                       max_step=max_step, det_threshold=det_threshold)
+    traj = pp.simulate(
+        ctrl,
+        q0,
+        t_final=T_FINAL,
+        t_eval=T_OUT,
+        rtol=rtol,
+        atol=rtol / 100,
+        max_step=max_step,
+        det_threshold=det_threshold,
+    )
     whole, cpu = time.perf_counter() - t0, time.process_time() - c0
     if traj.status != "success":
         raise RuntimeError(f"{label}: status {traj.status}")
-    return Run(label, rtol, np.hstack([traj.q, traj.v]), traj.nfev, traj.wall_time, whole,
-               cpu)
+    return Run(label, rtol, np.hstack([traj.q, traj.v]), traj.nfev, traj.wall_time, whole, cpu)
 
 
 def _best(fn, repeats: int) -> Run:
@@ -189,9 +207,11 @@ def _sweep(fn, tols, reference: Run, repeats: int) -> list[Run]:
 
 def _print(rows: list[Run], reference: Run) -> None:
     for r in rows:
-        print(f"   {r.label:<26} tol {r.tol:7.0e}  error {r.error:9.2e}  nfev {r.nfev:7d}  "
-              f"{r.integration / r.nfev * 1e6:6.2f} us/eval  integration {r.integration:7.4f} s"
-              f"  whole {r.whole:7.4f} s, CPU {r.cpu:7.4f} s")
+        print(
+            f"   {r.label:<26} tol {r.tol:7.0e}  error {r.error:9.2e}  nfev {r.nfev:7d}  "
+            f"{r.integration / r.nfev * 1e6:6.2f} us/eval  integration {r.integration:7.4f} s"
+            f"  whole {r.whole:7.4f} s, CPU {r.cpu:7.4f} s"
+        )
     print(f"   ({reference.label} reference at tol {reference.tol:.0e}: nfev {reference.nfev})")
 
 
@@ -216,12 +236,18 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
     R = np.eye(robot.m)
     q0 = np.array([math.radians(20.0), -0.6])
     loop = DrakeLoop(robot, Q, R)
-    print(f"== {name}: q = {robot.coordinate_names}, q(0) = (20 deg, -0.6 m), q* = 0, "
-          f"{T_FINAL:g} s, max step {max_step:g} s")
-    print(f"   Drake plant against Pinocchio: max |qdd difference| = "
-          f"{loop.check_against_pinocchio():.2e} on 20 random states and forces")
-    print(f"   LQR (Q = diag(10 I, I), R = I): K = {np.array2string(loop.K, precision=3)}, "
-          f"u0 = {np.array2string(loop.u0, precision=4)} N")
+    print(
+        f"== {name}: q = {robot.coordinate_names}, q(0) = (20 deg, -0.6 m), q* = 0, "
+        f"{T_FINAL:g} s, max step {max_step:g} s"
+    )
+    print(
+        f"   Drake plant against Pinocchio: max |qdd difference| = "
+        f"{loop.check_against_pinocchio():.2e} on 20 random states and forces"
+    )
+    print(
+        f"   LQR (Q = diag(10 I, I), R = I): K = {np.array2string(loop.K, precision=3)}, "
+        f"u0 = {np.array2string(loop.u0, precision=4)} N"
+    )
 
     d_ref = loop.run(q0, TIGHT, max_step)
     drake = _sweep(lambda acc: loop.run(q0, acc, max_step), DRAKE_ACCURACIES, d_ref, repeats)
@@ -230,8 +256,10 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
 
     lqr = pp.LQR(robot, np.zeros(n), Q=Q, R=R)
     dK = float(np.abs(lqr.K - loop.K).max())
-    print(f"   pp.LQR with the same Q, R: max |K - K_Drake| = {dK:.2e}, max |tau* - u0| = "
-          f"{np.abs(lqr.tau_star - loop.u0).max():.2e} N")
+    print(
+        f"   pp.LQR with the same Q, R: max |K - K_Drake| = {dK:.2e}, max |tau* - u0| = "
+        f"{np.abs(lqr.tau_star - loop.u0).max():.2e} N"
+    )
     if dK > 1e-6 * max(1.0, float(np.abs(loop.K).max())):
         raise SystemExit(f"{name}: pp.LQR and Drake's LQR differ (max |dK| = {dK:.3g})")
     # a protocol controller without a stop margin: no det K event to watch
@@ -244,29 +272,38 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
             raise RuntimeError(f"|x(10 s)| = {final:.3g}, not converged")
         ctrls.insert(0, ("pp.simulate, PID-PBC", pid, 1e-3))
     except (RuntimeError, pp.PidPbcError) as exc:
-        print(f"   PID-PBC with the paper's gains (tuned for the Sec. 6.2 robot) not timed on "
-              f"{name}: {exc}")
+        print(
+            f"   PID-PBC with the paper's gains (tuned for the Sec. 6.2 robot) not timed on "
+            f"{name}: {exc}"
+        )
 
     for label, ctrl, thr in ctrls:
         ref = _pp_run(label, ctrl, q0, TIGHT, thr, max_step)
         rows = _sweep(
             lambda rtol, c=ctrl, lb=label, thr=thr: _pp_run(lb, c, q0, rtol, thr, max_step),
-            PP_RTOLS, ref, repeats)
+            PP_RTOLS,
+            ref,
+            repeats,
+        )
         print(f"   {label} (DOP853, rtol = tol, atol = tol / 100):")
         _print(rows, ref)
         print(f"   {label} against Drake at matched accuracy:")
         for r in rows:
             d_wall, note = _drake_cost_at(drake, r.error)
-            print(f"     rtol {r.tol:7.0e}  error {r.error:9.2e}: whole run CPU {r.cpu:7.4f} s "
-                  f"vs Drake {d_wall:7.4f} s, ratio {r.cpu / d_wall:5.2f}{note}")
+            print(
+                f"     rtol {r.tol:7.0e}  error {r.error:9.2e}: whole run CPU {r.cpu:7.4f} s "
+                f"vs Drake {d_wall:7.4f} s, ratio {r.cpu / d_wall:5.2f}{note}"
+            )
         per_pp = min(r.integration / r.nfev for r in rows)
         per_d = min(r.integration / r.nfev for r in drake)
         cpu_pp = min(r.cpu / r.nfev for r in rows)
         cpu_d = min(r.cpu / r.nfev for r in drake)
-        print(f"   cost per vector-field evaluation (whole-call CPU time / nfev): {label} "
-              f"{cpu_pp * 1e6:.2f} us, Drake {cpu_d * 1e6:.2f} us, ratio {cpu_pp / cpu_d:.2f}; "
-              f"in integration wall time {per_pp * 1e6:.2f} vs {per_d * 1e6:.2f} us, ratio "
-              f"{per_pp / per_d:.2f}")
+        print(
+            f"   cost per vector-field evaluation (whole-call CPU time / nfev): {label} "
+            f"{cpu_pp * 1e6:.2f} us, Drake {cpu_d * 1e6:.2f} us, ratio {cpu_pp / cpu_d:.2f}; "
+            f"in integration wall time {per_pp * 1e6:.2f} vs {per_d * 1e6:.2f} us, ratio "
+            f"{per_pp / per_d:.2f}"
+        )
     print()
 
 
@@ -274,8 +311,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--models", nargs="+", default=["cart_pendulum_incline", "cart_pole"])
     ap.add_argument("--repeats", type=int, default=5, help="repeats of each run (min kept)")
-    ap.add_argument("--max-step", type=float, default=T_FINAL,
-                    help="largest step of both integrators [s]")
+    ap.add_argument(
+        "--max-step", type=float, default=T_FINAL, help="largest step of both integrators [s]"
+    )
     args = ap.parse_args(argv)
     try:
         import pydrake  # noqa: F401

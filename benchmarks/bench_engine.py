@@ -79,7 +79,7 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             count[0] += 1
-            q, v, z1 = x[:n], x[n:2 * n], x[2 * n:]
+            q, v, z1 = x[:n], x[n : 2 * n], x[2 * n :]
             Mu = pin.crba(model, data, q)
             C = pin.computeCoriolisMatrix(model, data, q, v)
             g = pin.computeGeneralizedGravity(model, data, q)
@@ -92,13 +92,13 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
 
     x0 = np.zeros(2 * n + robot.m)
     x0[idx] = Q0
-    x0[2 * n:] = ctrl.initial_integrator(Q0)
+    x0[2 * n :] = ctrl.initial_integrator(Q0)
     a = solve_ivp(rhs_of(ctrl), (0.0, 5.0), x0, method="DOP853", rtol=RTOL, atol=ATOL)
     x1 = a.y[:, -1].copy()
-    x1[2 * n:] = ctrl.state_jump(c2, x1[2 * n:])
+    x1[2 * n :] = ctrl.state_jump(c2, x1[2 * n :])
     b = solve_ivp(rhs_of(c2), (5.0, T_FINAL), x1, method="DOP853", rtol=RTOL, atol=ATOL)
     xf = b.y[:, -1]
-    return np.concatenate([xf[:n][idx], xf[n:2 * n][idx]]), count[0]
+    return np.concatenate([xf[:n][idx], xf[n : 2 * n][idx]]), count[0]
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -114,8 +114,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
 
     def run(n_out: int, **kw: object) -> pp.Trajectory:
-        return pp.simulate(ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=n_out,
-                           rtol=RTOL, atol=ATOL, **kw)
+        return pp.simulate(
+            ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=n_out, rtol=RTOL, atol=ATOL, **kw
+        )
 
     def run_and_read() -> pp.Trajectory:
         tr = run(1001)
@@ -129,8 +130,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     # interleaved rounds, the minimum of each kept: every measure sees the same machine load
     best = {"2": math.inf, "lazy": math.inf, "read": math.inf, "bare": math.inf}
     for _ in range(args.repeats):
-        for key, fn in (("2", lambda: run(2)), ("lazy", lambda: run(1001)),
-                        ("read", run_and_read), ("bare", lambda: _bare_solve_ivp(ctrl))):
+        for key, fn in (
+            ("2", lambda: run(2)),
+            ("lazy", lambda: run(1001)),
+            ("read", run_and_read),
+            ("bare", lambda: _bare_solve_ivp(ctrl)),
+        ):
             dt, res = _best(fn, 1)
             if dt < best[key]:
                 best[key] = dt
@@ -140,21 +145,31 @@ def main(argv: Sequence[str] | None = None) -> int:
                     x_bare, nfev_bare = res
     t2, t1001_lazy, t1001, tb = best["2"], best["lazy"], best["read"], best["bare"]
     print("1. diagnostics of the README's call (1001 samples) over the same run with 2")
-    print(f"   n_out=2: {t2 * 1e3:8.1f} ms   n_out=1001 (not read): {t1001_lazy * 1e3:8.1f} ms"
-          f"   n_out=1001, every signal read: {t1001 * 1e3:8.1f} ms")
-    print(f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= 1.3); "
-          f"not read: {t1001_lazy / t2:.2f}")
+    print(
+        f"   n_out=2: {t2 * 1e3:8.1f} ms   n_out=1001 (not read): {t1001_lazy * 1e3:8.1f} ms"
+        f"   n_out=1001, every signal read: {t1001 * 1e3:8.1f} ms"
+    )
+    print(
+        f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= 1.3); "
+        f"not read: {t1001_lazy / t2:.2f}"
+    )
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
     print("2. closed loop, 2 samples, over a bare solve_ivp(DOP853) on the same calls")
-    print(f"   engine {t2 * 1e3:8.1f} ms (nfev {tr2.nfev})   bare {tb * 1e3:8.1f} ms "
-          f"(nfev {nfev_bare})   final states differ by {err:.2g}")
-    print(f"   ratio = {t2 / tb:.2f}   (aim <= 1.3); per evaluation "
-          f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us")
+    print(
+        f"   engine {t2 * 1e3:8.1f} ms (nfev {tr2.nfev})   bare {tb * 1e3:8.1f} ms "
+        f"(nfev {nfev_bare})   final states differ by {err:.2g}"
+    )
+    print(
+        f"   ratio = {t2 / tb:.2f}   (aim <= 1.3); per evaluation "
+        f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us"
+    )
 
     ts, trs = _best(lambda: run(2, control_period=1e-3), max(1, args.repeats // 3))
     print("3. sampled data at 1 kHz, 10 s")
-    print(f"   {ts * 1e3:8.1f} ms, real-time factor {T_FINAL / ts:.1f}x, nfev {trs.nfev} "
-          f"({trs.nfev / 1e4:.1f} evaluations a tick), {ts / 1e4 * 1e6:.1f} us a tick")
+    print(
+        f"   {ts * 1e3:8.1f} ms, real-time factor {T_FINAL / ts:.1f}x, nfev {trs.nfev} "
+        f"({trs.nfev / 1e4:.1f} evaluations a tick), {ts / 1e4 * 1e6:.1f} us a tick"
+    )
     print(f"   ratio to the continuous run = {ts / t2:.2f}")
     return 0
 

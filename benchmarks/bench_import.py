@@ -75,7 +75,9 @@ print(json.dumps(dict(
 )))
 """
 
-_TORQUE = _SETUP + """
+_TORQUE = (
+    _SETUP
+    + """
 import json, timeit
 import pinocchio as pin
 from pidpbc_pin import _kernels
@@ -94,13 +96,15 @@ t_numpy = best(lambda: ctrl._torque_exact(q, v, z1, compiled=False))
 print(json.dumps(dict(pin=pin_sum, torque=t_torque, numpy=t_numpy,
                       have_numba=bool(_kernels.HAVE_NUMBA))))
 """
+)
 
 
 def _run(python: str, code: str, cwd: str, **env: str) -> str:
     environ = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     environ.update(env)
-    out = subprocess.run([python, "-c", code], cwd=cwd, env=environ, capture_output=True,
-                         text=True, check=False)
+    out = subprocess.run(
+        [python, "-c", code], cwd=cwd, env=environ, capture_output=True, text=True, check=False
+    )
     if out.returncode != 0:
         raise SystemExit(f"{python} failed:\n{out.stderr}")
     lines = out.stdout.strip().splitlines()
@@ -127,12 +131,16 @@ def _imports(python: str, repeats: int, cwd: str) -> None:
     wmed = {k: statistics.median(v) for k, v in whole.items()}
     print(f"1. import time, median of {repeats} fresh processes")
     for module in inner:
-        print(f"   import {module:<11} {med[module] * 1e3:7.1f} ms inside the process, "
-              f"{wmed[module] * 1e3:7.1f} ms whole process")
+        print(
+            f"   import {module:<11} {med[module] * 1e3:7.1f} ms inside the process, "
+            f"{wmed[module] * 1e3:7.1f} ms whole process"
+        )
     print(f"   (interpreter start-up alone: {wmed['pass'] * 1e3:.1f} ms)")
-    print(f"   ratio import pidpbc_pin / import pinocchio = "
-          f"{med['pidpbc_pin'] / med['pinocchio']:.2f}   (aim <= 2); whole processes "
-          f"{wmed['pidpbc_pin'] / wmed['pinocchio']:.2f}")
+    print(
+        f"   ratio import pidpbc_pin / import pinocchio = "
+        f"{med['pidpbc_pin'] / med['pinocchio']:.2f}   (aim <= 2); whole processes "
+        f"{wmed['pidpbc_pin'] / wmed['pinocchio']:.2f}"
+    )
 
 
 def _first_call(python: str, cwd: str) -> None:
@@ -142,31 +150,45 @@ def _first_call(python: str, cwd: str) -> None:
     _run(python, _FIRST_CALL, cwd)  # fills the default cache if it is empty
     default = json.loads(_run(python, _FIRST_CALL, cwd))
     print(f"2. first torque call (Numba {cold['numba']})")
-    print(f"   cold cache: {cold['first']:.2f} s, CPU {cold['first_cpu']:.2f} s (Numba import "
-          f"+ compile; cache misses {cold['misses']})")
-    print(f"   warm cache: {warm['first']:.3f} s, CPU {warm['first_cpu']:.3f} s (Numba import "
-          f"+ cache load; hits "
-          f"{warm['hits']}, misses {warm['misses']}); import + model + controller + first "
-          f"call {warm['imp'] + warm['build'] + warm['first']:.3f} s")
-    reused = "reused by the next process" if default["hits"] and not default["misses"] else (
-        "NOT reused by the next process")
-    print(f"   default cache of this install: {default['path']} ({reused}; first call there "
-          f"{default['first']:.3f} s)")
+    print(
+        f"   cold cache: {cold['first']:.2f} s, CPU {cold['first_cpu']:.2f} s (Numba import "
+        f"+ compile; cache misses {cold['misses']})"
+    )
+    print(
+        f"   warm cache: {warm['first']:.3f} s, CPU {warm['first_cpu']:.3f} s (Numba import "
+        f"+ cache load; hits "
+        f"{warm['hits']}, misses {warm['misses']}); import + model + controller + first "
+        f"call {warm['imp'] + warm['build'] + warm['first']:.3f} s"
+    )
+    reused = (
+        "reused by the next process"
+        if default["hits"] and not default["misses"]
+        else ("NOT reused by the next process")
+    )
+    print(
+        f"   default cache of this install: {default['path']} ({reused}; first call there "
+        f"{default['first']:.3f} s)"
+    )
 
 
 def _torque(python: str, cwd: str, number: int, repeats: int) -> None:
     res = json.loads(_run(python, _TORQUE.format(number=number, repeats=repeats), cwd))
     print("3. one torque against its Pinocchio calls (crba, Coriolis, gravity, aba)")
-    print(f"   Pinocchio calls {res['pin'] * 1e6:.2f} us, ctrl.torque {res['torque'] * 1e6:.2f}"
-          f" us (compiled kernel: {res['have_numba']}), NumPy path {res['numpy'] * 1e6:.2f} us")
-    print(f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   (aim <= 4); "
-          f"NumPy path {res['numpy'] / res['pin']:.1f}")
+    print(
+        f"   Pinocchio calls {res['pin'] * 1e6:.2f} us, ctrl.torque {res['torque'] * 1e6:.2f}"
+        f" us (compiled kernel: {res['have_numba']}), NumPy path {res['numpy'] * 1e6:.2f} us"
+    )
+    print(
+        f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   (aim <= 4); "
+        f"NumPy path {res['numpy'] / res['pin']:.1f}"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--python", action="append", default=[],
-                    help="another interpreter to measure (repeatable)")
+    ap.add_argument(
+        "--python", action="append", default=[], help="another interpreter to measure (repeatable)"
+    )
     ap.add_argument("--repeats", type=int, default=9, help="fresh processes per import")
     # short repeats (about 2 ms) and many of them: on a loaded machine the minimum is then a
     # repeat that no other process interrupted
@@ -175,8 +197,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory(prefix="bench-import-") as cwd:
         for python in [sys.executable, *args.python]:
-            where = _run(python, "import pidpbc_pin, sys; print(sys.prefix, pidpbc_pin.__file__)",
-                         cwd)
+            where = _run(
+                python, "import pidpbc_pin, sys; print(sys.prefix, pidpbc_pin.__file__)", cwd
+            )
             print(f"== {python}\n   prefix and package: {where}")
             _imports(python, args.repeats, cwd)
             _first_call(python, cwd)

@@ -46,10 +46,14 @@ except ImportError:  # pragma: no cover - reported by main()
 
 T = 1e-3
 CASES = {
-    "cart_pendulum_incline": (pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
-                              [math.radians(20.0), -0.6]),
-    "overhead_crane": (pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
-                       [0.3, -0.2, -0.5, 0.4]),
+    "cart_pendulum_incline": (
+        pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
+        [math.radians(20.0), -0.6],
+    ),
+    "overhead_crane": (
+        pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
+        [0.3, -0.2, -0.5, 0.4],
+    ),
 }
 
 
@@ -102,8 +106,9 @@ def pd_loop(plant: MujocoPlant, pd: PD, q0: np.ndarray, ticks: int) -> None:
         mujoco.mj_step(m, d)
 
 
-def _interleaved(runs: dict[str, Callable[[], object]], repeats: int
-                 ) -> dict[str, tuple[float, object]]:
+def _interleaved(
+    runs: dict[str, Callable[[], object]], repeats: int
+) -> dict[str, tuple[float, object]]:
     """Best wall time [s] and result of each run; the runs alternate within every repeat, so
     a change of the machine's load touches them all alike."""
     best: dict[str, tuple[float, object]] = {k: (math.inf, None) for k in runs}
@@ -126,15 +131,18 @@ def bench(name: str, t_final: float, repeats: int) -> dict[str, float]:
     plant = MujocoPlant(robot, timestep=T)
     ticks = round(t_final / T)
     kw = {"t_final": t_final, "control_period": T}
-    best = _interleaved({
-        "step": lambda: mj_step_loop(plant, ticks),
-        "law": lambda: mujoco_law_loop(plant, ctrl, q0, ticks),
-        "mujoco": lambda: simulate_mujoco(ctrl, q0, n_out=1001, **kw),
-        "pinocchio": lambda: pp.simulate(ctrl, q0, n_out=2, **kw),
-        "pinocchio_1001": lambda: pp.simulate(ctrl, q0, n_out=1001, **kw),
-        "pd_bare": lambda: pd_loop(plant, pd, q0, ticks),
-        "pd_mujoco": lambda: simulate_mujoco(pd, q0, n_out=1001, **kw),
-    }, repeats)
+    best = _interleaved(
+        {
+            "step": lambda: mj_step_loop(plant, ticks),
+            "law": lambda: mujoco_law_loop(plant, ctrl, q0, ticks),
+            "mujoco": lambda: simulate_mujoco(ctrl, q0, n_out=1001, **kw),
+            "pinocchio": lambda: pp.simulate(ctrl, q0, n_out=2, **kw),
+            "pinocchio_1001": lambda: pp.simulate(ctrl, q0, n_out=1001, **kw),
+            "pd_bare": lambda: pd_loop(plant, pd, q0, ticks),
+            "pd_mujoco": lambda: simulate_mujoco(pd, q0, n_out=1001, **kw),
+        },
+        repeats,
+    )
     wall = {k: v[0] for k, v in best.items()}
     traj, ref = best["mujoco"][1], best["pinocchio"][1]
     assert traj.success and ref.success  # type: ignore[union-attr]
@@ -147,8 +155,10 @@ def bench(name: str, t_final: float, repeats: int) -> dict[str, float]:
     q, v = q0, np.full(robot.n, 0.1)
     z1 = ctrl.initial_integrator(q0)
     one = min(timeit.repeat(lambda: ctrl.evaluate(q, v, z1), number=2000, repeat=5)) / 2000
-    upd = min(timeit.repeat(lambda: ctrl.sampled_update(q, v, z1, T, z1), number=2000,
-                            repeat=5)) / 2000
+    upd = (
+        min(timeit.repeat(lambda: ctrl.sampled_update(q, v, z1, T, z1), number=2000, repeat=5))
+        / 2000
+    )
     us = 1e6 / ticks
     print(f"\n{name} (n = {robot.n}), {t_final:g} s at 1 kHz, {ticks} ticks, RK4 h = T")
     rows = [
@@ -184,8 +194,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--t-final", type=float, default=10.0, help="simulated time [s]")
     ap.add_argument("--repeats", type=int, default=3, help="repeats of the MuJoCo runs")
-    ap.add_argument("--robot", choices=sorted(CASES), action="append",
-                    help="robot(s) to run (default: all)")
+    ap.add_argument(
+        "--robot", choices=sorted(CASES), action="append", help="robot(s) to run (default: all)"
+    )
     args = ap.parse_args(argv)
     if mujoco is None:
         print("bench_mujoco: mujoco is not installed (pip install pidpbc_pin[mujoco]); skipped")

@@ -71,8 +71,9 @@ def make_plant(name: str, robot: Any) -> Any:
     try:
         from pidpbc_pin.simulation.mujoco import MujocoPlant
     except ImportError as exc:
-        raise SystemExit(f"the MuJoCo plant is not available ({exc}); pip install "
-                         "'pidpbc_pin[mujoco]'") from exc
+        raise SystemExit(
+            f"the MuJoCo plant is not available ({exc}); pip install 'pidpbc_pin[mujoco]'"
+        ) from exc
     return MujocoPlant(robot, DT / SUBSTEPS)
 
 
@@ -98,8 +99,13 @@ def run(plant_name: str = "pinocchio", t_final: float = 10.0) -> dict[str, Any]:
         peak = max(peak, float(np.max(np.abs(tau))))
         saturated += stepper.saturated
     q, _ = plant.state()
-    return {"error": q - stepper.q_star, "peak": peak, "saturated": saturated,
-            "ticks": stepper.ticks, "us_per_tick": 1e6 * float(np.median(busy))}
+    return {
+        "error": q - stepper.q_star,
+        "peak": peak,
+        "saturated": saturated,
+        "ticks": stepper.ticks,
+        "us_per_tick": 1e6 * float(np.median(busy)),
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -108,11 +114,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--t-final", type=float, default=10.0, help="duration [s] (10)")
     args = ap.parse_args(argv)
     res = run(args.plant, args.t_final)
-    print(f"plant {args.plant}: {res['ticks']} ticks of {DT * 1e3:g} ms; "
-          f"final error (pendulum, cart) = {np.array2string(res['error'], precision=3)}; "
-          f"peak |tau| = {res['peak']:.3f} N (limit {TORQUE_LIMIT:g} N, "
-          f"{res['saturated']} ticks saturated); "
-          f"stepper {res['us_per_tick']:.1f} us a tick (median)")
+    print(
+        f"plant {args.plant}: {res['ticks']} ticks of {DT * 1e3:g} ms; "
+        f"final error (pendulum, cart) = {np.array2string(res['error'], precision=3)}; "
+        f"peak |tau| = {res['peak']:.3f} N (limit {TORQUE_LIMIT:g} N, "
+        f"{res['saturated']} ticks saturated); "
+        f"stepper {res['us_per_tick']:.1f} us a tick (median)"
+    )
     return 0
 
 

@@ -21,8 +21,9 @@ from .robot import symmetrize_upper
 __all__ = ["pidpbc_diagnostics"]
 
 
-def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+def _pinocchio_terms(
+    robot: Any, q: np.ndarray, actuated_potential: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
     """M (N, n, n), grad V (N, n), V_u(q_u) (N,) and V_a(q_a) (N,) or None, paper order.
 
     One crba, gravity and potential-energy call a sample; symmetrisation, permutation and
@@ -64,16 +65,21 @@ def _pinocchio_terms(robot: Any, q: np.ndarray, actuated_potential: bool
         gp = gp + robot.spring_stiffness * d
         k_u, k_a = robot.spring_stiffness.copy(), robot.spring_stiffness.copy()
         k_u[s:], k_a[:s] = 0.0, 0.0
-        Vu = Vu + 0.5 * np.einsum("ni,i,ni->n", d, k_u, d) - 0.5 * float(
-            rest @ (k_u * rest))
+        Vu = Vu + 0.5 * np.einsum("ni,i,ni->n", d, k_u, d) - 0.5 * float(rest @ (k_u * rest))
         if Va is not None:
-            Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(
-                rest @ (k_a * rest))
+            Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(rest @ (k_a * rest))
     return M, gp, Vu, Va
 
 
-def _plain_terms(robot: Any, q: np.ndarray, Mu: np.ndarray, gp: np.ndarray, Vu: np.ndarray,
-                 Va: np.ndarray | None, V00: float) -> None:
+def _plain_terms(
+    robot: Any,
+    q: np.ndarray,
+    Mu: np.ndarray,
+    gp: np.ndarray,
+    Vu: np.ndarray,
+    Va: np.ndarray | None,
+    V00: float,
+) -> None:
     """The loop of :func:`_pinocchio_terms` where the configuration is the coordinates
     (permuted): the configurations of every sample gathered at once."""
     model, data, s = robot.model, robot.data, robot.s
@@ -104,8 +110,9 @@ def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("ni,nij,nj->n", a, P, b)
 
 
-def _coupling_potential(ctrl: Any, q: np.ndarray, xi: np.ndarray,
-                        aux: np.ndarray | None, period: float) -> np.ndarray:
+def _coupling_potential(
+    ctrl: Any, q: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
+) -> np.ndarray:
     """V_N(q_u) at the samples of one constant-set-point segment (N, m).
 
     From the auxiliary state when the engine integrated it; on the continuous integrator
@@ -125,9 +132,15 @@ def _coupling_potential(ctrl: Any, q: np.ndarray, xi: np.ndarray,
     return np.array([robot.coupling_potential(qk[:s]) for qk in q]).reshape(N, m)
 
 
-def pidpbc_diagnostics(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray,
-                       tau: np.ndarray, aux: np.ndarray | None, period: float = 0.0
-                       ) -> dict[str, Any]:
+def pidpbc_diagnostics(
+    ctrl: Any,
+    q: np.ndarray,
+    v: np.ndarray,
+    xi: np.ndarray,
+    tau: np.ndarray,
+    aux: np.ndarray | None,
+    period: float = 0.0,
+) -> dict[str, Any]:
     """z1, z2, u, y_d, K, det_K, H_d, U of the PID-PBC ``ctrl`` at the samples (rows)."""
     robot, g = ctrl.robot, ctrl.gains
     s, m = robot.s, robot.m

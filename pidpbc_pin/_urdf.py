@@ -250,11 +250,15 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     if "world" in named and "world" not in links:
         root.insert(0, ET.Element("link", {"name": "world"}))
         changed = True
-        users = [j.get("name") for j, p in zip(root.findall("joint"), parents, strict=True)
-                 if p is not None and p.get("link") == "world"]
+        users = [
+            j.get("name")
+            for j, p in zip(root.findall("joint"), parents, strict=True)
+            if p is not None and p.get("link") == "world"
+        ]
         notes.append(
-            "the parent link 'world' of joint(s) " + ", ".join(repr(u) for u in users)
-            + " is not declared: added <link name=\"world\"/>, the fixed world frame"
+            "the parent link 'world' of joint(s) "
+            + ", ".join(repr(u) for u in users)
+            + ' is not declared: added <link name="world"/>, the fixed world frame'
         )
     xml = ET.tostring(root, encoding="unicode") if changed else body
     return root, xml, notes
@@ -270,8 +274,9 @@ def _numbers(
     except ValueError as exc:
         raise URDFError(f"{what} {raw!r} is not {count} numbers", source, **where) from exc
     if len(vals) != count:
-        raise URDFError(f"{what} {raw!r} has {len(vals)} numbers; expected {count}", source,
-                        **where)
+        raise URDFError(
+            f"{what} {raw!r} has {len(vals)} numbers; expected {count}", source, **where
+        )
     arr = np.array(vals)
     if not np.all(np.isfinite(arr)):
         raise URDFError(f"{what} {raw!r} is not finite (NaN or inf)", source, **where)
@@ -289,8 +294,14 @@ def _origin(el: ET.Element | None, what: str, source: str, **where: str) -> tupl
 def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
     """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), \
-        math.sin(y)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
     return np.array(
         [
             [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -325,11 +336,13 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
         try:
             mass = float(raw)
         except ValueError as exc:
-            raise URDFError(f"link {name!r} has a non-numeric mass {raw!r}", source,
-                            link=name) from exc
+            raise URDFError(
+                f"link {name!r} has a non-numeric mass {raw!r}", source, link=name
+            ) from exc
         if not math.isfinite(mass) or mass < 0.0:
             raise URDFError(
-                f"link {name!r} has mass {mass}: a mass must be finite and >= 0", source,
+                f"link {name!r} has mass {mass}: a mass must be finite and >= 0",
+                source,
                 link=name,
             )
     tensor = np.zeros((3, 3))
@@ -342,11 +355,13 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
             try:
                 vals[k] = float(raw)
             except ValueError as exc:
-                raise URDFError(f"link {name!r} has a non-numeric inertia {k}={raw!r}", source,
-                                link=name) from exc
+                raise URDFError(
+                    f"link {name!r} has a non-numeric inertia {k}={raw!r}", source, link=name
+                ) from exc
             if not math.isfinite(vals[k]):
-                raise URDFError(f"link {name!r} has a non-finite inertia {k}={raw!r}", source,
-                                link=name)
+                raise URDFError(
+                    f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
+                )
         tensor = np.array(
             [
                 [vals["ixx"], vals["ixy"], vals["ixz"]],
@@ -428,14 +443,16 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
     try:
         val = float(raw)
     except ValueError as exc:
-        raise URDFError(f"joint {jname!r} has a non-numeric limit {key}={raw!r}", source,
-                        joint=jname) from exc
+        raise URDFError(
+            f"joint {jname!r} has a non-numeric limit {key}={raw!r}", source, joint=jname
+        ) from exc
     if math.isnan(val):
         raise URDFError(f"joint {jname!r} has limit {key}={raw!r} (NaN)", source, joint=jname)
     if key in ("effort", "velocity") and val < 0.0:
         raise URDFError(
             f"joint {jname!r} has a negative {key} limit {raw!r}; expected a value >= 0",
-            source, joint=jname,
+            source,
+            joint=jname,
         )
     return val
 
@@ -445,16 +462,19 @@ def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
     _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
     axis_el = joint.find("axis")
     if axis_el is not None and joint.get("type") != "fixed":
-        axis = _numbers(axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source,
-                        joint=jname)
+        axis = _numbers(
+            axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source, joint=jname
+        )
         if not np.any(axis):
-            raise URDFError(f"joint {jname!r} has the zero axis {axis_el.get('xyz')!r}", source,
-                            joint=jname)
+            raise URDFError(
+                f"joint {jname!r} has the zero axis {axis_el.get('xyz')!r}", source, joint=jname
+            )
     limit = joint.find("limit")
     if limit is None:
         return
-    vals = {k: _limit_value(limit, k, jname, source) for k in ("lower", "upper", "effort",
-                                                               "velocity")}
+    vals = {
+        k: _limit_value(limit, k, jname, source) for k in ("lower", "upper", "effort", "velocity")
+    }
     lo, hi = vals["lower"], vals["upper"]
     if lo is not None and hi is not None and lo > hi:
         raise URDFError(
@@ -482,25 +502,30 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
         if lname not in links:
             raise URDFError(
                 f"joint {jname!r} names {role} link {lname!r}, which does not exist",
-                source, joint=jname, link=lname,
+                source,
+                joint=jname,
+                link=lname,
             )
     if jtype in _OUTSIDE_TYPES:
         raise URDFError(
             f"joint {jname!r} is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC "
             "class needs one-DOF joints whose actuators act on joint coordinates (A1)",
-            source, joint=jname,
+            source,
+            joint=jname,
         )
     if jtype not in _SUPPORTED_TYPES:
         raise URDFError(
             f"joint {jname!r} has unknown type {jtype!r}; expected one of "
             + ", ".join(sorted(_SUPPORTED_TYPES)),
-            source, joint=jname,
+            source,
+            joint=jname,
         )
     if joint.find("mimic") is not None:
         raise URDFError(
             f"joint {jname!r} is a mimic joint: it couples coordinates by a constraint, "
             "which is outside the class of Romero et al. 2018 (independent coordinates)",
-            source, joint=jname,
+            source,
+            joint=jname,
         )
     check_joint_numbers(joint, jname, source)
     return jname, jtype, plink, clink
@@ -531,8 +556,9 @@ def parse_urdf(text: str, source: str) -> UrdfInfo:
         for j in tr.findall("joint"):
             if j.get("name"):
                 trans.append(j.get("name"))  # type: ignore[arg-type]
-    return UrdfInfo(root.get("name", "robot"), types, parents, children, tuple(trans), xml,
-                    tuple(notes))
+    return UrdfInfo(
+        root.get("name", "robot"), types, parents, children, tuple(trans), xml, tuple(notes)
+    )
 
 
 # ---------------------------------------------------------------------------- Pinocchio
@@ -640,8 +666,13 @@ def _primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.El
         kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
         com, Rin = inl.com, inl.rotation
     rpy = _matrix_rpy(Rin @ R)
-    origin = ET.Element("origin", {"xyz": " ".join(repr(float(x)) for x in com),
-                                   "rpy": " ".join(repr(float(x)) for x in rpy)})
+    origin = ET.Element(
+        "origin",
+        {
+            "xyz": " ".join(repr(float(x)) for x in com),
+            "rpy": " ".join(repr(float(x)) for x in rpy),
+        },
+    )
     geometry = ET.Element("geometry")
     if kind == "box":
         ET.SubElement(geometry, "box", {"size": " ".join(repr(float(x)) for x in sizes)})
@@ -702,8 +733,11 @@ def primitive_geometry(model: Any) -> Any:
         shape = coal.Box(*sizes) if kind == "box" else coal.Sphere(float(sizes[0]))
         placement = pin.SE3(R, np.array(inertia.lever))
         frame = next(
-            (k for k, f in enumerate(model.frames)
-             if f.parentJoint == jid and f.type == pin.FrameType.JOINT),
+            (
+                k
+                for k, f in enumerate(model.frames)
+                if f.parentJoint == jid and f.type == pin.FrameType.JOINT
+            ),
             0,
         )
         obj = pin.GeometryObject(f"{model.names[jid]}_primitive", jid, frame, placement, shape)

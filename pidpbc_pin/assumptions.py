@@ -725,9 +725,7 @@ def _a6(
     return _result("A6", r <= tol, r, tol, Q[b], msg)
 
 
-def _a8(
-    met: _Metrics, Q: np.ndarray, s: int, N: int, tol: float = TOL_EXACT
-) -> AssumptionResult:
+def _a8(met: _Metrics, Q: np.ndarray, s: int, N: int, tol: float = TOL_EXACT) -> AssumptionResult:
     b = int(np.argmax(met.r8))
     r = float(met.r8[b])
     worst = Q[b].copy()
@@ -746,7 +744,10 @@ def _scaled_mau(robot: Robot, q: np.ndarray, ell: np.ndarray) -> np.ndarray:
 
 
 def _locate_rank_drop(
-    robot: Robot, qa: np.ndarray, qb: np.ndarray, ell: np.ndarray,
+    robot: Robot,
+    qa: np.ndarray,
+    qb: np.ndarray,
+    ell: np.ndarray,
     steps: int = BISECTION_STEPS,
 ) -> np.ndarray:
     """Bisect det m~_au along the segment [qa, qb], whose end points have opposite signs."""

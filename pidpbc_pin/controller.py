@@ -111,8 +111,7 @@ def _gain_array(name: str, value: Any) -> np.ndarray:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
         raise GainError(
-            f"gain {name} must be a real number or a square matrix of real numbers, got "
-            f"{value!r}"
+            f"gain {name} must be a real number or a square matrix of real numbers, got {value!r}"
         ) from exc
     if np.asarray(value).dtype.kind == "b":
         raise GainError(f"gain {name} must hold real numbers, not bools, got {value!r}")
@@ -283,8 +282,9 @@ class PIDPBC:
         self._assign_equilibrium(q)
         self._check_well_posed()
 
-    def _set_arguments(self, robot: Any, gains: Any, cancel_potential: Any, derivative: Any,
-                       derivative_filter: Any) -> None:
+    def _set_arguments(
+        self, robot: Any, gains: Any, cancel_potential: Any, derivative: Any, derivative_filter: Any
+    ) -> None:
         """Step 1 of the construction: the arguments checked and stored; no Pinocchio call."""
         if not isinstance(robot, Robot):
             raise ConfigurationError(
@@ -891,8 +891,7 @@ class PIDPBC:
                 parts.append(robot.check_vector(np.atleast_1d(np.asarray(z1, float)), "z1_0", m))
         elif z1 is not None:
             raise ConfigurationError(
-                "z1_0 cannot be given with form='static': the static form sets z1 from q "
-                "(eq. z11)"
+                "z1_0 cannot be given with form='static': the static form sets z1 from q (eq. z11)"
             )
         if self.derivative == "filtered":
             if z2 is None:
@@ -919,7 +918,8 @@ class PIDPBC:
         if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
             robot = self.robot
             return self.control_unchecked(
-                robot.check_vector(q), robot.check_vector(v, "v"),
+                robot.check_vector(q),
+                robot.check_vector(v, "v"),
                 robot.check_vector(xi, "xi", self._m),
             )
         z1, z2 = self._parts(q, xi)
@@ -942,8 +942,7 @@ class PIDPBC:
 
     def _make_law(self) -> Any:
         """The closure behind :meth:`control_unchecked`, with every lookup done once."""
-        if not (self.form == "integrator" and self.derivative == "exact"
-                and self._plain_evaluate):
+        if not (self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate):
             return self.control
         robot = self.robot
         kernel = _kernels.torque_exact_compiled
@@ -966,8 +965,7 @@ class PIDPBC:
             qp, vp = (q, v) if inv is None else (q[inv], v[inv])
             Mu = crba(model, data, qp)
             C = coriolis(model, data, qp, vp)
-            tau, detK, yd = kernel(Mu, C, gravity(model, data, qp), zero, idx, v, xi, params,
-                                   gains)
+            tau, detK, yd = kernel(Mu, C, gravity(model, data, qp), zero, idx, v, xi, params, gains)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), detK)
@@ -1043,8 +1041,9 @@ class PIDPBC:
         self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
         return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
 
-    def _sampled_exact(self, q: Any, v: Any, xi: np.ndarray, T: float, memory: Any
-                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _sampled_exact(
+        self, q: Any, v: Any, xi: np.ndarray, T: float, memory: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
         not depend on z1), the torque from a second call at the updated z1."""
         robot, m = self.robot, self._m
@@ -1088,9 +1087,14 @@ class PIDPBC:
             return law
         robot = self.robot
         kernel = _kernels.torque_exact_compiled
-        if (kernel is None or robot.has_continuous_joints or robot.has_springs
-                or self.form != "integrator" or self.derivative != "exact"
-                or not self._plain_evaluate):
+        if (
+            kernel is None
+            or robot.has_continuous_joints
+            or robot.has_springs
+            or self.form != "integrator"
+            or self.derivative != "exact"
+            or not self._plain_evaluate
+        ):
             self.__dict__["_sampled_fast"] = None
             return None
         model, data, idx, zero = robot.model, robot.data, robot.velocity_index, self._zero_n
@@ -1099,8 +1103,9 @@ class PIDPBC:
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity
 
-        def law(q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: Any
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        def law(
+            q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: Any
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             qp, vp = (q, v) if inv is None else (q[inv], v[inv])
             Mu = crba(model, data, qp)
             C = coriolis(model, data, qp, vp)
@@ -1149,8 +1154,13 @@ class PIDPBC:
         return self.robot.coupling_matrix(q) @ v[:s]
 
     def diagnostics(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray,
-        aux: np.ndarray | None = None, period: float = 0.0,
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        tau: np.ndarray,
+        aux: np.ndarray | None = None,
+        period: float = 0.0,
     ) -> dict[str, np.ndarray | None]:
         """The signals recorded for each sample (rows): z1, z2, u, y_d, K, det_K, H_d, U.
 
@@ -1241,8 +1251,9 @@ def _a5(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
     else:
         holds = same_sign and margin > A5_MARGIN
     worst = qs[int(np.argmin(np.abs(dets)))]
-    return AssumptionResult("A5", "det K(q_u) != 0 (well-posedness)", holds, margin,
-                            A5_MARGIN, worst, msg, sense=">=")
+    return AssumptionResult(
+        "A5", "det K(q_u) != 0 (well-posedness)", holds, margin, A5_MARGIN, worst, msg, sense=">="
+    )
 
 
 def _filter(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
@@ -1251,10 +1262,14 @@ def _filter(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
     g, m = ctrl.gains, ctrl.robot.m
     a, b = ctrl.filter_a, ctrl.filter_b
     eye = np.eye(m)
-    lam = np.array([
-        np.linalg.eigvals(b * eye + (a / g.ke) * (ctrl.nonlinear_gain(q) - g.ke * eye)).real.min()
-        for q in qs
-    ])
+    lam = np.array(
+        [
+            np.linalg.eigvals(
+                b * eye + (a / g.ke) * (ctrl.nonlinear_gain(q) - g.ke * eye)
+            ).real.min()
+            for q in qs
+        ]
+    )
     margin = float(lam.min() / b)
     return AssumptionResult(
         "filter",
@@ -1302,9 +1317,7 @@ def _a7(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
         msg += "; V_d(q) > V_d(q*) on every sample"
     else:
         msg += f"; V_d(q) < V_d(q*) on {int(below.sum())} samples (minimum only local)"
-    worst = qs[int(np.argmin(ratios_a))] if not md_ok else (
-        None if hess_ok else ctrl.q_star.copy()
-    )
+    worst = qs[int(np.argmin(ratios_a))] if not md_ok else (None if hess_ok else ctrl.q_star.copy())
     return AssumptionResult(
         "A7",
         "M_d(q_u) > 0 and V_d with an isolated minimum at q*",
@@ -1378,8 +1391,10 @@ class GainReport(CheckReport):
 
     def _verdict(self) -> tuple[str, bool, str]:
         ok = self.lyapunov_stable
-        return "lyapunov_stable", ok, (
-            f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}."
+        return (
+            "lyapunov_stable",
+            ok,
+            (f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}."),
         )
 
     def _extra_dict(self) -> dict[str, Any]:

@@ -106,9 +106,7 @@ def check_fields(report: Any) -> None:
     """The common fields of a report, or a ConfigurationError naming the first bad one."""
     cls = type(report).__name__
     results = report.results
-    if not isinstance(results, tuple) or not all(
-        isinstance(r, AssumptionResult) for r in results
-    ):
+    if not isinstance(results, tuple) or not all(isinstance(r, AssumptionResult) for r in results):
         raise _fail(cls, "results", "a tuple of AssumptionResult", results)
     for name in ("samples", "seed"):
         value = getattr(report, name)
@@ -233,14 +231,23 @@ class CheckReport:
     def __str__(self) -> str:
         cols = ("assumption", "holds", "residual", "tolerance", "worst q", "message")
         rows = [
-            (r.name, "yes" if r.holds else "NO", f"{r.residual:.3g}",
-             f"{r.sense} {r.tolerance:.0e}", _fmt_vec(r.worst_q, 36), r.message)
+            (
+                r.name,
+                "yes" if r.holds else "NO",
+                f"{r.residual:.3g}",
+                f"{r.sense} {r.tolerance:.0e}",
+                _fmt_vec(r.worst_q, 36),
+                r.message,
+            )
             for r in self.results
         ]
         widths = [max(len(cols[i]), *(len(row[i]) for row in rows)) for i in range(5)]
         fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
-        lines = [self._title(), fmt.format(*cols),
-                 "  ".join("-" * w for w in widths) + "  " + "-" * 7]
+        lines = [
+            self._title(),
+            fmt.format(*cols),
+            "  ".join("-" * w for w in widths) + "  " + "-" * 7,
+        ]
         lines += [fmt.format(*row) for row in rows]
         return "\n".join(lines + ["", self._footer()])
 

@@ -217,17 +217,28 @@ def _check_spring(jname: str, spec: Any) -> Spring:
 #: Pinocchio joint types of the class, by kind: one-DOF revolute (bounded angle), continuous
 #: (unbounded angle, ``(cos, sin)`` in the configuration: nq = 2, nv = 1) and prismatic.
 _JOINT_KINDS: tuple[tuple[str, tuple[type, ...]], ...] = (
-    ("revolute", (pin.JointModelRX, pin.JointModelRY, pin.JointModelRZ,
-                  pin.JointModelRevoluteUnaligned)),
-    ("continuous", (pin.JointModelRUBX, pin.JointModelRUBY, pin.JointModelRUBZ,
-                    pin.JointModelRevoluteUnboundedUnaligned)),
-    ("prismatic", (pin.JointModelPX, pin.JointModelPY, pin.JointModelPZ,
-                   pin.JointModelPrismaticUnaligned)),
+    (
+        "revolute",
+        (pin.JointModelRX, pin.JointModelRY, pin.JointModelRZ, pin.JointModelRevoluteUnaligned),
+    ),
+    (
+        "continuous",
+        (
+            pin.JointModelRUBX,
+            pin.JointModelRUBY,
+            pin.JointModelRUBZ,
+            pin.JointModelRevoluteUnboundedUnaligned,
+        ),
+    ),
+    (
+        "prismatic",
+        (pin.JointModelPX, pin.JointModelPY, pin.JointModelPZ, pin.JointModelPrismaticUnaligned),
+    ),
 )
 
 
 def _joint_kind(jm: Any) -> str | None:
-    """"revolute", "continuous" or "prismatic" from the joint model's concrete type; None
+    """ "revolute", "continuous" or "prismatic" from the joint model's concrete type; None
     for any other type (helical, spherical, planar, free-flyer, composite...)."""
     concrete = jm.extract()
     for kind, classes in _JOINT_KINDS:
@@ -262,8 +273,7 @@ def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], li
         kind = _joint_kind(jm)
         if kind is None:
             raise URDFError(
-                f"joint {jname!r} ({short}) is neither revolute nor prismatic: outside the "
-                "class",
+                f"joint {jname!r} ({short}) is neither revolute nor prismatic: outside the class",
                 source,
                 joint=jname,
             )
@@ -374,9 +384,7 @@ class Robot:
         # idx[i] = Pinocchio velocity index of our coordinate i.
         self._joint_id = joint_ids(model)
         kind_of = dict(zip(self.joint_names, kinds, strict=True))
-        self._idx = np.array(
-            [model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names]
-        )
+        self._idx = np.array([model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names])
         self._idx.setflags(write=False)
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
         self._inv_idx = np.argsort(self._idx)
@@ -597,9 +605,7 @@ class Robot:
         visual = getattr(wrapper, "visual_model", None)
         if not isinstance(visual, pin.GeometryModel):
             visual = None
-        return cls.from_model(
-            model, actuated, visual, gravity=gravity, springs=springs, name=name
-        )
+        return cls.from_model(model, actuated, visual, gravity=gravity, springs=springs, name=name)
 
     @classmethod
     def from_example_robot_data(
@@ -1241,9 +1247,7 @@ class Robot:
 def _read_only_arrays(state: Mapping[str, Any]) -> tuple[str, ...]:
     """Names of the read-only NumPy arrays in an object's ``__dict__`` (pickling drops the
     flag: :func:`_freeze` sets it again after unpickling)."""
-    return tuple(
-        k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable
-    )
+    return tuple(k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable)
 
 
 def _freeze(state: Mapping[str, Any], names: Iterable[str]) -> None:

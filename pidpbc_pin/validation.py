@@ -49,7 +49,9 @@ def _is_real(value: Any) -> bool:
 
 
 def real(
-    name: str, value: Any, expected: str = "a real number",
+    name: str,
+    value: Any,
+    expected: str = "a real number",
     error: type[Exception] = ConfigurationError,
 ) -> float:
     """``value`` as a float: an int or float (NumPy's too), not a bool or text, within the
@@ -67,8 +69,13 @@ def real(
 
 
 def number(
-    name: str, value: Any, *, low: float = -math.inf, high: float = math.inf,
-    open_low: bool = False, error: type[Exception] = ConfigurationError,
+    name: str,
+    value: Any,
+    *,
+    low: float = -math.inf,
+    high: float = math.inf,
+    open_low: bool = False,
+    error: type[Exception] = ConfigurationError,
 ) -> float:
     """A finite real number in [low, high] (or (low, high] with ``open_low``); not a bool."""
     interval = f"{'(' if open_low else '['}{low:g}, {high:g}]"
@@ -86,7 +93,11 @@ def flag(name: str, value: Any) -> bool:
 
 
 def vector(
-    name: str, value: Any, size: int | None = None, *, ndim: int = 1,
+    name: str,
+    value: Any,
+    size: int | None = None,
+    *,
+    ndim: int = 1,
     names: Sequence[str] | None = None,
 ) -> np.ndarray:
     """A finite float64 array with ``ndim`` dimensions (the last one of ``size`` if given).

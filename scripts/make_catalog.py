@@ -109,17 +109,36 @@ def catalog_entry(name: str, samples: int = DEFAULT_SAMPLES, seed: int = DEFAULT
     except pp.PidPbcError as exc:
         # URDFError keeps the cause apart from the file path, which is machine-specific.
         message = getattr(exc, "reason", None) or str(exc)
-        return Entry(name, nq, nv, actuated, "rejected", error=type(exc).__name__,
-                     message=message, seconds=time.perf_counter() - t0)
+        return Entry(
+            name,
+            nq,
+            nv,
+            actuated,
+            "rejected",
+            error=type(exc).__name__,
+            message=message,
+            seconds=time.perf_counter() - t0,
+        )
     except Exception as exc:  # a bug in the library: reported, never hidden
-        return Entry(name, nq, nv, actuated, "bug", error=type(exc).__name__,
-                     message=str(exc), seconds=time.perf_counter() - t0)
+        return Entry(
+            name,
+            nq,
+            nv,
+            actuated,
+            "bug",
+            error=type(exc).__name__,
+            message=str(exc),
+            seconds=time.perf_counter() - t0,
+        )
     failed = tuple(a for a in IN_CLASS if not report[a].holds)
-    others = "; ".join(
-        f"{a} {'holds' if report[a].holds else 'fails'}" for a in ("A8", "A9")
-    )
+    others = "; ".join(f"{a} {'holds' if report[a].holds else 'fails'}" for a in ("A8", "A9"))
     return Entry(
-        name, nq, nv, actuated, "not in class" if failed else "in class", failed=failed,
+        name,
+        nq,
+        nv,
+        actuated,
+        "not in class" if failed else "in class",
+        failed=failed,
         message=f"n = {robot.n} (s = {robot.s}, m = {robot.m}); {others}",
         seconds=time.perf_counter() - t0,
     )
@@ -181,7 +200,8 @@ def render(entries: Sequence[Entry], samples: int, seed: int) -> str:
         f"- not in class: {status['not in class']}"
         + (
             " (failing: " + ", ".join(f"{a} {failures[a]}" for a in IN_CLASS if failures[a]) + ")"
-            if failures else ""
+            if failures
+            else ""
         ),
         f"- rejected: {status['rejected']}"
         + (" (" + ", ".join(f"{k} {v}" for k, v in sorted(errors.items())) + ")" if errors else ""),
@@ -200,8 +220,10 @@ def render(entries: Sequence[Entry], samples: int, seed: int) -> str:
     ]
     for e in entries:
         lines.append(
-            "| " + " | ".join(
-                _cell(x) for x in (
+            "| "
+            + " | ".join(
+                _cell(x)
+                for x in (
                     f"`{e.name}`",
                     "-" if e.nq is None else e.nq,
                     "-" if e.nv is None else e.nv,
@@ -209,7 +231,8 @@ def render(entries: Sequence[Entry], samples: int, seed: int) -> str:
                     e.verdict,
                     e.message,
                 )
-            ) + " |"
+            )
+            + " |"
         )
     lines.append("")
     return "\n".join(lines)

@@ -35,8 +35,7 @@ FURUTA = """<?xml version="1.0"?>
 def chain(n: int) -> str:
     """A planar chain of n revolute links (a fixed joint first, to be skipped)."""
     links = ['<link name="world"/>', '<link name="l0"/>']
-    joints = ['<joint name="mount" type="fixed"><parent link="world"/><child link="l0"/>'
-              "</joint>"]
+    joints = ['<joint name="mount" type="fixed"><parent link="world"/><child link="l0"/></joint>']
     for i in range(1, n + 1):
         links.append(
             f'<link name="l{i}"><inertial><origin xyz="0 0 0.1"/><mass value="0.1"/>'
@@ -66,7 +65,10 @@ def test_each_verdict_is_the_checkers_on_that_robot():
     table = pp.find_actuations(crane, max_actuated=2, samples=32, seed=3)
     assert len(table) == 4 + 6 == subset_count(4, 2)
     assert {c.actuated for c in table.in_class} == {
-        ("bridge",), ("trolley",), ("bridge", "trolley")}
+        ("bridge",),
+        ("trolley",),
+        ("bridge", "trolley"),
+    }
     for choice in table:
         robot = pp.Robot.from_urdf(crane.urdf_xml, list(choice.actuated), gravity=crane.gravity)
         report = pp.check_assumptions(robot, samples=32, seed=3)
@@ -114,14 +116,17 @@ def test_candidates_narrow_the_search():
     assert len(table.in_class) == 3
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [
-    ({"max_actuated": 0}, "max_actuated must be an integer from 1 to 1"),
-    ({"max_actuated": 2}, "never all joints"),
-    ({"max_actuated": 1.5}, "max_actuated"),
-    ({"candidates": ["slider"]}, "movable joints of 'cart_pole'"),
-    ({"domain": (np.zeros(2), np.ones(2))}, "domain must be a dict"),
-    ({"samples": 0}, "samples"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"max_actuated": 0}, "max_actuated must be an integer from 1 to 1"),
+        ({"max_actuated": 2}, "never all joints"),
+        ({"max_actuated": 1.5}, "max_actuated"),
+        ({"candidates": ["slider"]}, "movable joints of 'cart_pole'"),
+        ({"domain": (np.zeros(2), np.ones(2))}, "domain must be a dict"),
+        ({"samples": 0}, "samples"),
+    ],
+)
 def test_bad_arguments_are_named(kwargs, match):
     with pytest.raises(pp.ConfigurationError, match=match):
         pp.find_actuations("cart_pole", **kwargs)

@@ -155,8 +155,9 @@ def test_A6_fails_for_ur5_with_the_base_actuated():
 
 
 def test_spring_on_actuated_joint_fails_A8_incline_passes():
-    spring = pp.Robot.from_urdf(cart_pole_urdf(), actuated=["cart_slide"],
-                                springs={"cart_slide": 30.0})
+    spring = pp.Robot.from_urdf(
+        cart_pole_urdf(), actuated=["cart_slide"], springs={"cart_slide": 30.0}
+    )
     rep = pp.check_assumptions(spring, samples=SAMPLES)
     assert rep.in_class  # a spring on q_a keeps V separable
     assert not rep["A8"].holds and rep["A8"].residual > 0.1, rep["A8"]
@@ -164,8 +165,11 @@ def test_spring_on_actuated_joint_fails_A8_incline_passes():
 
     psi = math.radians(20.0)
     g = 9.81
-    incline = pp.Robot.from_urdf(cart_pole_urdf(), actuated=["cart_slide"],
-                                 gravity=(g * math.sin(psi), 0.0, -g * math.cos(psi)))
+    incline = pp.Robot.from_urdf(
+        cart_pole_urdf(),
+        actuated=["cart_slide"],
+        gravity=(g * math.sin(psi), 0.0, -g * math.cos(psi)),
+    )
     rep = pp.check_assumptions(incline, samples=SAMPLES)
     assert rep.in_class, str(rep)
     assert rep["A8"].holds and rep["A8"].residual < ROUNDOFF, rep["A8"]
@@ -180,8 +184,9 @@ def test_free_unactuated_slider_with_gravity_fails_A4_bounded_below():
     assert "cart_slide" in rep["A4"].message
     # The same rail with finite limits, or with a spring, bounds V_u below.
     limited = pp.Robot.from_urdf(cart_pole_urdf(), actuated=["pole_hinge"], gravity=tilted)
-    sprung = pp.Robot.from_urdf(urdf, actuated=["pole_hinge"], gravity=tilted,
-                                springs={"cart_slide": 5.0})
+    sprung = pp.Robot.from_urdf(
+        urdf, actuated=["pole_hinge"], gravity=tilted, springs={"cart_slide": 5.0}
+    )
     for other in (limited, sprung):
         r = pp.check_assumptions(other, samples=16)["A4"]
         assert "unbounded" not in r.message, r
@@ -200,8 +205,9 @@ def test_A9_rank_loss_located_for_cart_pole(cart_pole):
     # m_au = m l cos(theta) vanishes at theta = pi/2, strictly inside (0.5, 3); a stiff
     # spring on the pole makes V_u convex there, so only the rank part fails and the
     # bisection between samples of opposite det m_au finds the zero.
-    sprung = pp.Robot.from_urdf(cart_pole_urdf(), actuated=["cart_slide"],
-                                springs={"pole_hinge": 10.0})
+    sprung = pp.Robot.from_urdf(
+        cart_pole_urdf(), actuated=["cart_slide"], springs={"pole_hinge": 10.0}
+    )
     a9 = pp.check_assumptions(sprung, samples=SAMPLES, domain={"pole_hinge": (0.5, 3.0)})["A9"]
     assert not a9.holds and "rank part fails" in a9.message and "bisection" in a9.message, a9
     assert a9.worst_q[0] == pytest.approx(math.pi / 2, abs=1e-9)
@@ -253,8 +259,9 @@ def test_A2_residual_in_scaled_coordinates_for_a_prismatic_coordinate():
     ell = np.array([L, 1.0])
     Ms = robot.mass_matrix(q) * np.outer(ell, ell)
     dMs = _fd_mass_derivative(robot, q, 1) * np.outer(ell, ell)
-    assert rep["A2"].residual == pytest.approx(np.linalg.norm(dMs) / np.linalg.norm(Ms),
-                                               rel=FD_RTOL)
+    assert rep["A2"].residual == pytest.approx(
+        np.linalg.norm(dMs) / np.linalg.norm(Ms), rel=FD_RTOL
+    )
 
 
 SPIN_SLIDER = f"""<robot name="spin_slider">
@@ -312,6 +319,7 @@ def test_A6_residual_matches_finite_differences():
 def test_residuals_are_invariant_under_mass_and_gravity_scaling():
     """Relative residuals: scaling every mass and inertia by 7 and gravity by 2 changes none."""
     base = pp.Robot.from_urdf(CART_DOUBLE_POLE, actuated=["hinge2"])
+
     def scale(match: re.Match[str]) -> str:
         return f'{match.group(1)}="{7.0 * float(match.group(2))!r}"'
 
@@ -409,8 +417,9 @@ def test_custom_box_domain_is_honoured(cart_pole):
 
 
 def test_dict_domain_overrides_some_coordinates_and_fixes_others(cart_pole):
-    rep = pp.check_assumptions(cart_pole, samples=16,
-                               domain={"pole_hinge": (0.3, 0.3), "cart_slide": (-0.1, 0.2)})
+    rep = pp.check_assumptions(
+        cart_pole, samples=16, domain={"pole_hinge": (0.3, 0.3), "cart_slide": (-0.1, 0.2)}
+    )
     assert rep.domain[0].tolist() == [0.3, -0.1] and rep.domain[1].tolist() == [0.3, 0.2]
     assert rep["A2"].worst_q[0] == 0.3
     partial = pp.check_assumptions(cart_pole, samples=4, domain={"cart_slide": (0.0, 1.0)})

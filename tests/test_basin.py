@@ -56,15 +56,17 @@ def test_a_map_point_is_the_direct_run(paper):
 
 
 def test_the_certified_region_is_converged_on_the_map(paper):
-    region = pp.region_of_attraction(paper, domain={"pendulum": (-0.3, 0.9)}, samples=512,
-                                     seed=0)
+    region = pp.region_of_attraction(paper, domain={"pendulum": (-0.3, 0.9)}, samples=512, seed=0)
     lo, hi = region.extent
     grid = {"pendulum": np.linspace(lo[0], hi[0], 7), "cart": np.linspace(lo[1], hi[1], 7)}
     bm = pp.basin_map(paper, grid, T_MAP, n_jobs=1)
     inside = np.array([region.contains(q) for q in bm.q0])
     assert inside.sum() >= 5, "the grid must hold certified states for the test to mean much"
-    bad = [(q, o, s) for q, o, s, i in zip(bm.q0, bm.outcome, bm.status, inside, strict=True)
-           if i and o != "converged"]
+    bad = [
+        (q, o, s)
+        for q, o, s, i in zip(bm.q0, bm.outcome, bm.status, inside, strict=True)
+        if i and o != "converged"
+    ]
     assert not bad, f"certified states that did not converge: {bad}"
 
 
@@ -93,11 +95,9 @@ def test_the_criterion_flips_at_its_tolerance(paper):
     short = pp.basin_map(paper, q0, 2.0, tolerance=10.0, n_jobs=1)
     err = float(short.error[0])
     assert short.axes == () and short.outcome == ("converged",) and 1e-6 < err < 1.0
-    assert pp.basin_map(paper, q0, 2.0, tolerance=err * 1.001, n_jobs=1).outcome == (
-        "converged",)
+    assert pp.basin_map(paper, q0, 2.0, tolerance=err * 1.001, n_jobs=1).outcome == ("converged",)
     # farther than the tolerance, yet closer than it started: unsettled, not diverged
-    assert pp.basin_map(paper, q0, 2.0, tolerance=err * 0.999, n_jobs=1).outcome == (
-        "unsettled",)
+    assert pp.basin_map(paper, q0, 2.0, tolerance=err * 0.999, n_jobs=1).outcome == ("unsettled",)
 
 
 def test_parallel_map_equals_serial(paper):
@@ -113,9 +113,14 @@ def test_text_html_and_pandas(wide):
     counts = wide.counts()
     assert sum(counts.values()) == 13 and set(counts) == set(BASIN_OUTCOMES)
     assert f"{wide.fraction:.1%} converged" in text
-    assert "pendulum: " + "".join({"converged": "o", "unsettled": "u", "diverged": "x",
-                                   "stopped": "s"}[o]
-                                  for o in wide.outcome) in text
+    assert (
+        "pendulum: "
+        + "".join(
+            {"converged": "o", "unsettled": "u", "diverged": "x", "stopped": "s"}[o]
+            for o in wide.outcome
+        )
+        in text
+    )
     assert "<pre>" in wide._repr_html_() and "Basin map" in wide._repr_html_()
     df = wide.to_pandas()
     assert list(df["outcome"]) == list(wide.outcome)
@@ -139,17 +144,23 @@ def test_plot_overlays_region_and_another_map(paper, lqr):
     assert [t.get_text() for t in fig1.axes[0].get_yticklabels()] == [line.controller]
 
 
-@pytest.mark.parametrize(("grid", "error", "match"), [
-    ({"slider": [0.0]}, pp.ActuationError, "unknown coordinate 'slider'.*'pendulum'"),
-    ({}, pp.ConfigurationError, "one or two coordinates"),
-    ({"pendulum": [0.0], "cart": [0.0], "x": [0.0]}, pp.ConfigurationError, "one or two"),
-    ({"pendulum": "abc"}, pp.ConfigurationError, r"grid\['pendulum'\] must be a sequence"),
-    ({"pendulum": [0.0, np.nan]}, pp.ConfigurationError, "non-finite"),
-    ({"pendulum": np.zeros(400), "cart": np.zeros(400)}, pp.ConfigurationError,
-     f"160000 points; at most {MAX_GRID_POINTS}"),
-    (np.zeros((3, 3)), pp.ConfigurationError, r"shape \(3, 3\); expected \(N, 2\)"),
-    ("abc", pp.ConfigurationError, "grid must be a dict"),
-])
+@pytest.mark.parametrize(
+    ("grid", "error", "match"),
+    [
+        ({"slider": [0.0]}, pp.ActuationError, "unknown coordinate 'slider'.*'pendulum'"),
+        ({}, pp.ConfigurationError, "one or two coordinates"),
+        ({"pendulum": [0.0], "cart": [0.0], "x": [0.0]}, pp.ConfigurationError, "one or two"),
+        ({"pendulum": "abc"}, pp.ConfigurationError, r"grid\['pendulum'\] must be a sequence"),
+        ({"pendulum": [0.0, np.nan]}, pp.ConfigurationError, "non-finite"),
+        (
+            {"pendulum": np.zeros(400), "cart": np.zeros(400)},
+            pp.ConfigurationError,
+            f"160000 points; at most {MAX_GRID_POINTS}",
+        ),
+        (np.zeros((3, 3)), pp.ConfigurationError, r"shape \(3, 3\); expected \(N, 2\)"),
+        ("abc", pp.ConfigurationError, "grid must be a dict"),
+    ],
+)
 def test_bad_grids_are_refused(paper, grid, error, match):
     with pytest.raises(error, match=match):
         pp.basin_map(paper, grid, 1.0, n_jobs=1)

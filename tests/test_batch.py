@@ -45,13 +45,15 @@ def q_singular(ctrl):
 @pytest.fixture(scope="module")
 def q0s(q_singular):
     """Runs that succeed, one that stops (singular_gain) and one that cannot start."""
-    return np.array([
-        [0.2, -0.6],
-        [q_singular, -0.6],  # raises SimulationError: row status "error"
-        [0.6, 0.5],  # stops: det K(q_u) -> 0 along the motion
-        [-0.34, 0.0],
-        [0.1, 0.3],
-    ])
+    return np.array(
+        [
+            [0.2, -0.6],
+            [q_singular, -0.6],  # raises SimulationError: row status "error"
+            [0.6, 0.5],  # stops: det K(q_u) -> 0 along the motion
+            [-0.34, 0.0],
+            [0.1, 0.3],
+        ]
+    )
 
 
 @pytest.fixture(scope="module")
@@ -71,8 +73,16 @@ def _same_trajectory(a, b) -> bool:
 
 def _same_table(a, b) -> None:
     assert a.status == b.status and a.message == b.message
-    for name in ("q0", "v0", "final_error", "error_norm", "settling_time", "peak_torque",
-                 "t_end", "nfev"):
+    for name in (
+        "q0",
+        "v0",
+        "final_error",
+        "error_norm",
+        "settling_time",
+        "peak_torque",
+        "t_end",
+        "nfev",
+    ):
         assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
     if a.trajectories is not None and b.trajectories is not None:
         for i, (ta, tb) in enumerate(zip(a.trajectories, b.trajectories, strict=True)):
@@ -150,8 +160,9 @@ def test_rows_summarise_the_serial_simulate_calls(ctrl, q0s, serial):
         peak = np.nanmax(np.abs(direct.tau), axis=0)
         assert np.array_equal(row.peak_torque, peak), (i, row.peak_torque, peak)
         expected = direct.settling_time(band=0.02) if direct.success else math.nan
-        assert row.settling_time == expected or (math.isnan(expected)
-                                                 and math.isnan(row.settling_time))
+        assert row.settling_time == expected or (
+            math.isnan(expected) and math.isnan(row.settling_time)
+        )
         assert row.t_end == direct.t_end and row.nfev == direct.nfev
         assert _same_trajectory(row.trajectory, direct)
         assert row.trajectory.controller is ctrl
@@ -184,10 +195,10 @@ def test_to_pandas(serial):
     df = serial.to_pandas()
     assert isinstance(df, pd.DataFrame) and df.index.name == "run" and len(df) == 5
     assert list(df["status"]) == list(serial.status)
-    assert np.array_equal(df["error[pendulum]"].to_numpy(), serial.final_error[:, 0],
-                          equal_nan=True)
-    assert np.array_equal(df["peak_tau[cart]"].to_numpy(), serial.peak_torque[:, 0],
-                          equal_nan=True)
+    assert np.array_equal(
+        df["error[pendulum]"].to_numpy(), serial.final_error[:, 0], equal_nan=True
+    )
+    assert np.array_equal(df["peak_tau[cart]"].to_numpy(), serial.peak_torque[:, 0], equal_nan=True)
     assert np.array_equal(df["q0[cart]"].to_numpy(), serial.q0[:, 1])
 
 
@@ -209,11 +220,19 @@ def test_joblib_processes_equal_serial_bit_for_bit(ctrl, q0s, serial):
 @pytest.mark.slow
 def test_dask_cluster_equals_serial_bit_for_bit(ctrl, q0s, serial):
     distributed = pytest.importorskip("dask.distributed", reason="pip install 'pidpbc_pin[dask]'")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        runs = pp.simulate_many(ctrl, q0s, backend=client, chunk_size=2,
-                                keep_trajectories=True, **SHORT)
+    with (
+        distributed.LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        runs = pp.simulate_many(
+            ctrl, q0s, backend=client, chunk_size=2, keep_trajectories=True, **SHORT
+        )
         assert runs.backend == "dask" and runs.workers == 2
         _same_table(serial, runs)
         # "dask": the current client; summary rows only
@@ -244,9 +263,16 @@ def test_dask_threads_in_one_worker_do_not_share_a_controller(robot, q0s):
     pd = SharedBufferPD(robot)
     kw = {"t_final": 0.3, "n_out": 3}
     serial = pp.simulate_many(pd, q0s[[0, 3, 4, 0, 3, 4]], n_jobs=1, **kw)
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
-                                  host="127.0.0.1", dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    with (
+        distributed.LocalCluster(
+            n_workers=1,
+            threads_per_worker=2,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
         runs = pp.simulate_many(pd, q0s[[0, 3, 4, 0, 3, 4]], backend=client, chunk_size=1, **kw)
     _same_table(serial, runs)
 
@@ -282,12 +308,14 @@ def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
     assert runs.trajectories is None and all(r.trajectory is None for r in runs)
     # what a worker sends back: summary rows, a few hundred bytes each, no Trajectory
     jobs = [(i, q0s[i], np.zeros(2), {}) for i in range(len(q0s))]
-    rows = batch_module._run_chunk(ctrl, {"t_final": 1.5, "n_out": 1001}, jobs, False,
-                                   {"band": 0.02})
+    rows = batch_module._run_chunk(
+        ctrl, {"t_final": 1.5, "n_out": 1001}, jobs, False, {"band": 0.02}
+    )
     assert not any(isinstance(x, pp.Trajectory) for row in rows for x in row)
     assert len(pickle.dumps(rows)) < 600 * len(rows)
-    kept = batch_module._run_chunk(ctrl, {"t_final": 1.5, "n_out": 1001}, jobs[:1], True,
-                                   {"band": 0.02})
+    kept = batch_module._run_chunk(
+        ctrl, {"t_final": 1.5, "n_out": 1001}, jobs[:1], True, {"band": 0.02}
+    )
     assert len(pickle.dumps(kept)) > 50 * len(pickle.dumps(rows[:1]))
 
 
@@ -295,9 +323,16 @@ def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
 def test_per_run_options_and_broadcast_initial_state(ctrl):
     q0 = np.array([0.2, -0.6])
     runs = pp.simulate_many(
-        ctrl, q0, v0s=[0.0, 0.1], n_jobs=1, n_out=5,
-        options=[{"t_final": 1.0}, {"t_final": 2.0, "setpoints": [(1.0, [-0.3])]},
-                 {"t_final": 1.0, "rtol": -1.0}],
+        ctrl,
+        q0,
+        v0s=[0.0, 0.1],
+        n_jobs=1,
+        n_out=5,
+        options=[
+            {"t_final": 1.0},
+            {"t_final": 2.0, "setpoints": [(1.0, [-0.3])]},
+            {"t_final": 1.0, "rtol": -1.0},
+        ],
     )
     assert len(runs) == 3 and np.array_equal(runs.q0, np.tile(q0, (3, 1)))
     assert np.array_equal(runs.v0, np.tile([0.0, 0.1], (3, 1)))
@@ -329,16 +364,25 @@ def heavy():
 def test_per_run_plants_disturbances_and_seeds_equal_direct_runs(ctrl, robot, heavy):
     """Each run's variation reaches its own simulate call, also in worker processes."""
     q0 = np.array([0.2, -0.6])
-    common = {"t_final": 1.0, "n_out": 5, "control_period": 0.01,
-              "measurement_noise": (1e-3, 1e-2)}
+    common = {"t_final": 1.0, "n_out": 5, "control_period": 0.01, "measurement_noise": (1e-3, 1e-2)}
     plants = [robot, heavy, heavy, robot]
     disturbances = [None, None, [0.2], [-0.1]]
-    runs = pp.simulate_many(ctrl, q0, plants=plants, disturbances=disturbances, seeds=11,
-                            n_jobs=2, chunk_size=1, keep_trajectories=True, **common)
+    runs = pp.simulate_many(
+        ctrl,
+        q0,
+        plants=plants,
+        disturbances=disturbances,
+        seeds=11,
+        n_jobs=2,
+        chunk_size=1,
+        keep_trajectories=True,
+        **common,
+    )
     seeds = batch_module._spawn_seeds(11, 4)
     for i in range(4):
-        direct = pp.simulate(ctrl, q0, plant=plants[i], disturbance=disturbances[i],
-                             seed=seeds[i], **common)
+        direct = pp.simulate(
+            ctrl, q0, plant=plants[i], disturbance=disturbances[i], seed=seeds[i], **common
+        )
         assert _same_trajectory(runs.trajectories[i], direct), i
         assert runs.trajectories[i].plant_name == plants[i].name
     finals = {tuple(e) for e in runs.final_error}
@@ -348,9 +392,16 @@ def test_per_run_plants_disturbances_and_seeds_equal_direct_runs(ctrl, robot, he
 def test_common_and_per_run_keywords_combine_before_validation(ctrl):
     """Noise needs a control period: given per run, it makes the common noise valid; the run
     without one fails into its row."""
-    runs = pp.simulate_many(ctrl, [0.2, -0.6], n_jobs=1, t_final=0.5, n_out=3, seed=1,
-                            measurement_noise=1e-3,
-                            options=[{"control_period": 0.01}, {}])
+    runs = pp.simulate_many(
+        ctrl,
+        [0.2, -0.6],
+        n_jobs=1,
+        t_final=0.5,
+        n_out=3,
+        seed=1,
+        measurement_noise=1e-3,
+        options=[{"control_period": 0.01}, {}],
+    )
     assert runs.status[0] == "success"
     assert runs.status[1] == "error" and "ConfigurationError" in runs.message[1]
 
@@ -383,8 +434,14 @@ def test_common_and_per_run_keywords_combine_before_validation(ctrl):
 def test_batch_argument_errors_raise_before_any_run(ctrl, args, kwargs, match):
     kwargs, started = dict(kwargs), []
     with pytest.raises(ConfigurationError, match=match):
-        pp.simulate_many(ctrl, *args, n_jobs=kwargs.pop("n_jobs", 1),
-                         progress=lambda t, tf: started.append(t), **kwargs, **SHORT)
+        pp.simulate_many(
+            ctrl,
+            *args,
+            n_jobs=kwargs.pop("n_jobs", 1),
+            progress=lambda t, tf: started.append(t),
+            **kwargs,
+            **SHORT,
+        )
     assert started == []
 
 
@@ -400,8 +457,13 @@ def test_batch_argument_errors_raise_before_any_run(ctrl, args, kwargs, match):
 def test_common_keywords_simulate_rejects_raise_before_any_run(ctrl, kwargs, match):
     started = []
     with pytest.raises(pp.PidPbcError, match=match):
-        pp.simulate_many(ctrl, [[0.2, -0.6], [0.1, 0.3]], n_jobs=1,
-                         progress=lambda t, tf: started.append(t), **kwargs)
+        pp.simulate_many(
+            ctrl,
+            [[0.2, -0.6], [0.1, 0.3]],
+            n_jobs=1,
+            progress=lambda t, tf: started.append(t),
+            **kwargs,
+        )
     assert started == []
 
 

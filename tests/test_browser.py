@@ -165,8 +165,7 @@ def test_animation_at_t_looks_like_the_pose_at_t(shots):
     robot_px = int(changed(shots["b"], shots["b_hidden"]).sum())
     mismatch = int(changed(shots["b"], shots["pose_b"]).sum())
     assert mismatch <= MAX_POSE_MISMATCH * robot_px, (
-        f"animation at {T_B} s and pose q({T_B}) differ in {mismatch} px "
-        f"(robot: {robot_px} px)"
+        f"animation at {T_B} s and pose q({T_B}) differ in {mismatch} px (robot: {robot_px} px)"
     )
     assert int(changed(shots["a"], shots["pose_b"]).sum()) >= MIN_MOTION_PIXELS
 

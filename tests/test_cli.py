@@ -105,8 +105,9 @@ def test_check_bundled_model_in_class(capsys):
 
 
 def test_check_urdf_file_with_and_without_actuated(capsys, cart_pole_file):
-    code, out, _ = run_main(capsys, "check", str(cart_pole_file), "--actuated", "cart",
-                            "--samples", "32")
+    code, out, _ = run_main(
+        capsys, "check", str(cart_pole_file), "--actuated", "cart", "--samples", "32"
+    )
     assert code == cli.EXIT_OK
     assert "q = (q_u, q_a) = (pole, cart)" in out
     # without --actuated the URDF's <transmission> elements say which joints are driven
@@ -115,8 +116,9 @@ def test_check_urdf_file_with_and_without_actuated(capsys, cart_pole_file):
 
 
 def test_check_json_parses_and_carries_the_options(capsys):
-    code, out, _ = run_main(capsys, "check", "overhead_crane", "--json", "--samples", "40",
-                            "--seed", "3")
+    code, out, _ = run_main(
+        capsys, "check", "overhead_crane", "--json", "--samples", "40", "--seed", "3"
+    )
     assert code == cli.EXIT_OK
     report = json.loads(out)
     assert report["robot"] == "overhead_crane" and report["in_class"] is True
@@ -128,14 +130,16 @@ def test_check_json_parses_and_carries_the_options(capsys):
 
 
 def test_check_out_of_class_example_robot_data_exits_1(capsys, double_pendulum_urdf):
-    code, out, err = run_main(capsys, "check", double_pendulum_urdf, "--actuated", "joint1",
-                              "--samples", "64")
+    code, out, err = run_main(
+        capsys, "check", double_pendulum_urdf, "--actuated", "joint1", "--samples", "64"
+    )
     assert code == cli.EXIT_NOT_IN_CLASS, err
     assert re.search(r"^A3\s+NO\s", out, re.M)
     assert "In class (A1-A4, A6): no (fails A3" in out
     assert "m_aa varies with 'joint2'" in out
-    code, out, _ = run_main(capsys, "check", double_pendulum_urdf, "--actuated", "joint2",
-                            "--samples", "64", "--json")
+    code, out, _ = run_main(
+        capsys, "check", double_pendulum_urdf, "--actuated", "joint2", "--samples", "64", "--json"
+    )
     assert code == cli.EXIT_NOT_IN_CLASS
     report = json.loads(out)
     a2 = next(r for r in report["results"] if r["name"] == "A2")
@@ -156,39 +160,67 @@ def test_check_out_of_class_urdf_as_a_shell_sees_it(tmp_path):
 # ---------------------------------------------------------------------------- bad input
 def _sim(*extra: str, gains: str = PAPER_GAINS, q_star: tuple[str, ...] = ("0", "0")):
     """Arguments of a short ``simulate`` of the cart-pendulum, with ``extra`` appended."""
-    return ("simulate", "cart_pendulum_incline", "--gains", gains, "--q-star", *q_star,
-            "--t-final", "0.5", "--quiet", "--out", "{tmp}/o", *extra)
+    return (
+        "simulate",
+        "cart_pendulum_incline",
+        "--gains",
+        gains,
+        "--q-star",
+        *q_star,
+        "--t-final",
+        "0.5",
+        "--quiet",
+        "--out",
+        "{tmp}/o",
+        *extra,
+    )
 
 
 @pytest.mark.parametrize(
     "args, message",
     [
-        (("check", "{tmp}/missing.urdf"),
-         r"URDF file not found: '.*missing\.urdf' \(no such file\)"),
-        (("check", "cart_pendulum"),
-         r"not the name of a bundled model either: .*cart_pendulum_incline"),
+        (
+            ("check", "{tmp}/missing.urdf"),
+            r"URDF file not found: '.*missing\.urdf' \(no such file\)",
+        ),
+        (
+            ("check", "cart_pendulum"),
+            r"not the name of a bundled model either: .*cart_pendulum_incline",
+        ),
         (("check", "{tmp}/broken.urdf"), r"malformed XML"),
-        (("check", "cart_pendulum_incline", "--actuated", "cart_slide"),
-         r"unknown actuated joint 'cart_slide'; valid joints are: 'cart', 'pendulum'"),
-        (("check", "{tmp}/my_cart_pole.urdf", "--actuated", "cart", "pole"),
-         r"every joint is actuated"),
-        (("check", "cart_pendulum_incline", "--samples", "0"),
-         r"samples must be a positive integer"),
+        (
+            ("check", "cart_pendulum_incline", "--actuated", "cart_slide"),
+            r"unknown actuated joint 'cart_slide'; valid joints are: 'cart', 'pendulum'",
+        ),
+        (
+            ("check", "{tmp}/my_cart_pole.urdf", "--actuated", "cart", "pole"),
+            r"every joint is actuated",
+        ),
+        (
+            ("check", "cart_pendulum_incline", "--samples", "0"),
+            r"samples must be a positive integer",
+        ),
         (_sim(gains="ke=5,ka=50"), r"--gains must give ku"),
         (_sim(gains="ke=5,ka=50,ku=minus500"), r"gain ku = 'minus500' is not a number"),
         (_sim(gains="ke=5,ka=50,ku=-500,Kp=1"), r"unknown gain 'Kp' in --gains"),
-        (_sim(gains="ke=5,ka50,ku=-500"),
-         r"--gains expects name=value pairs separated by commas, got 'ka50'"),
+        (
+            _sim(gains="ke=5,ka50,ku=-500"),
+            r"--gains expects name=value pairs separated by commas, got 'ka50'",
+        ),
         (_sim(gains="ke=5,ka=50,ku=50"), r"gains ka and ku must differ"),
         (_sim(gains="ke=5,ka=50,ku=-500,KP=-1"), r"gain KP must be positive definite"),
         (_sim(q_star=("0", "0", "0")), r"--q-star has 3 numbers; expected 2"),
         (_sim("--q0", "0.1"), r"--q0 has 1 numbers; expected 2"),
         (_sim("--setpoint", "0.2", "-0.3"), r"--setpoint q\* has 1 numbers; expected 2"),
-        (_sim(q_star=("0.3", "0")),
-         r"not an assignable equilibrium .* nearest assignable q_u\* = \[0\.0\], "
-         r"i\.e\. q\* = \[0\.0, 0\.0\]"),
-        (_sim("--setpoint", "2", "0", "0"),
-         r"setpoints\[0\] time 2(\.0)? s is not inside \(0, t_final = 0\.5\) s"),
+        (
+            _sim(q_star=("0.3", "0")),
+            r"not an assignable equilibrium .* nearest assignable q_u\* = \[0\.0\], "
+            r"i\.e\. q\* = \[0\.0, 0\.0\]",
+        ),
+        (
+            _sim("--setpoint", "2", "0", "0"),
+            r"setpoints\[0\] time 2(\.0)? s is not inside \(0, t_final = 0\.5\) s",
+        ),
         (_sim("--out", "{tmp}/a_file"), r"cannot create the output directory '.*a_file'"),
     ],
 )
@@ -210,8 +242,10 @@ def test_bad_input_exits_2_with_the_reason(capsys, tmp_path, cart_pole_file, arg
         ((), r"the following arguments are required: command"),
         (("launch",), r"invalid choice: 'launch'"),
         (("check", "cart_pole", "--samples", "many"), r"argument --samples: invalid int value"),
-        (("simulate", "cart_pole", "--q-star", "0", "0", "--out", "o"),
-         r"the following arguments are required: --gains"),
+        (
+            ("simulate", "cart_pole", "--q-star", "0", "0", "--out", "o"),
+            r"the following arguments are required: --gains",
+        ),
     ],
 )
 def test_usage_errors_exit_2(capsys, args, message):
@@ -227,8 +261,18 @@ def test_bad_input_as_a_shell_sees_it(tmp_path):
     assert proc.returncode == cli.EXIT_BAD_INPUT
     assert proc.stderr.startswith("pidpbc: error: malformed XML") and "broken.urdf" in proc.stderr
     assert "Traceback" not in proc.stderr and proc.stdout == ""
-    proc = run_console("simulate", "cart_pendulum_incline", "--gains", "ke=5,ka=50,ku=oops",
-                       "--q-star", "0", "0", "--out", "o", cwd=tmp_path)
+    proc = run_console(
+        "simulate",
+        "cart_pendulum_incline",
+        "--gains",
+        "ke=5,ka=50,ku=oops",
+        "--q-star",
+        "0",
+        "0",
+        "--out",
+        "o",
+        cwd=tmp_path,
+    )
     assert proc.returncode == cli.EXIT_BAD_INPUT
     assert "gain ku = 'oops' is not a number" in proc.stderr and "Traceback" not in proc.stderr
 
@@ -241,14 +285,36 @@ def _npz(out: Path, stem: str) -> Trajectory:
 def test_simulate_writes_plots_animation_and_data(capsys, tmp_path):
     out = tmp_path / "run"
     code, stdout, err = run_main(
-        capsys, "simulate", "cart_pendulum_incline", "--gains", PAPER_GAINS, "--q-star", "0", "0",
-        "--q0", *Q0_PAPER, "--t-final", "3.0", "--setpoint", "1.5", "0", "-0.3", "--no-cancel",
-        "--quiet", "--out", str(out),
+        capsys,
+        "simulate",
+        "cart_pendulum_incline",
+        "--gains",
+        PAPER_GAINS,
+        "--q-star",
+        "0",
+        "0",
+        "--q0",
+        *Q0_PAPER,
+        "--t-final",
+        "3.0",
+        "--setpoint",
+        "1.5",
+        "0",
+        "-0.3",
+        "--no-cancel",
+        "--quiet",
+        "--out",
+        str(out),
     )
     assert code == cli.EXIT_OK, err
     stem = "cart_pendulum_incline"
-    names = [f"{stem}_trajectory.png", f"{stem}_lyapunov.png", f"{stem}.html", f"{stem}.npz",
-             f"{stem}.csv"]
+    names = [
+        f"{stem}_trajectory.png",
+        f"{stem}_lyapunov.png",
+        f"{stem}.html",
+        f"{stem}.npz",
+        f"{stem}.csv",
+    ]
     for name in names:
         assert f"wrote {out / name}" in stdout
         assert (out / name).stat().st_size > 0, name
@@ -287,9 +353,21 @@ def test_simulate_options_reach_the_controller(capsys, tmp_path, options, kwargs
     text = ",".join(f"{k}={v:g}" for k, v in gains.items())
     q_star, q0 = [0.0, 0.0, 0.5, 0.3], [0.0, 0.0, 0.0, 0.0]
     code, _, err = run_main(
-        capsys, "simulate", "overhead_crane", "--gains", text,
-        "--q-star", *map(str, q_star), "--q0", *map(str, q0), "--t-final", "1.0", *options,
-        "--quiet", "--out", str(tmp_path),
+        capsys,
+        "simulate",
+        "overhead_crane",
+        "--gains",
+        text,
+        "--q-star",
+        *map(str, q_star),
+        "--q0",
+        *map(str, q0),
+        "--t-final",
+        "1.0",
+        *options,
+        "--quiet",
+        "--out",
+        str(tmp_path),
     )
     assert code == cli.EXIT_OK, err
     cli_run = _npz(tmp_path, "overhead_crane")
@@ -308,9 +386,21 @@ def test_simulate_options_reach_the_controller(capsys, tmp_path, options, kwargs
 def test_simulation_that_stops_early_exits_1_and_still_writes(capsys, tmp_path):
     # k_a = 100 drives det K(q_u) to zero within a fraction of a second (A5 fails)
     code, out, _ = run_main(
-        capsys, "simulate", "cart_pendulum_incline", "--gains",
-        "ke=5,ka=100,ku=-500,KP=1,KI=2,KD=0.1", "--q-star", "0", "0", "--q0", *Q0_PAPER,
-        "--t-final", "2", "--quiet", "--out", str(tmp_path),
+        capsys,
+        "simulate",
+        "cart_pendulum_incline",
+        "--gains",
+        "ke=5,ka=100,ku=-500,KP=1,KI=2,KD=0.1",
+        "--q-star",
+        "0",
+        "0",
+        "--q0",
+        *Q0_PAPER,
+        "--t-final",
+        "2",
+        "--quiet",
+        "--out",
+        str(tmp_path),
     )
     assert code == cli.EXIT_NOT_IN_CLASS
     assert "status singular_gain" in out and "A5 fails along the motion" in out
@@ -320,8 +410,20 @@ def test_simulation_that_stops_early_exits_1_and_still_writes(capsys, tmp_path):
 
 def test_simulate_robot_outside_the_class_exits_1(capsys, tmp_path, double_pendulum_urdf):
     code, out, err = run_main(
-        capsys, "simulate", double_pendulum_urdf, "--actuated", "joint1", "--gains",
-        "ke=1,ka=1,ku=2", "--q-star", "0", "0", "--t-final", "1", "--quiet", "--out",
+        capsys,
+        "simulate",
+        double_pendulum_urdf,
+        "--actuated",
+        "joint1",
+        "--gains",
+        "ke=1,ka=1,ku=2",
+        "--q-star",
+        "0",
+        "0",
+        "--t-final",
+        "1",
+        "--quiet",
+        "--out",
         str(tmp_path / "o"),
     )
     assert code == cli.EXIT_NOT_IN_CLASS

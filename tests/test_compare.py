@@ -31,8 +31,15 @@ def controllers(incline):
 
 @pytest.fixture(scope="module")
 def scenarios():
-    return pp.Scenarios(q0=Q0, t_final=6.0, grid={"pendulum": np.linspace(-0.6, 0.6, 5)},
-                        basin_t_final=12.0, domain=DOMAIN, region_samples=256, seed=3)
+    return pp.Scenarios(
+        q0=Q0,
+        t_final=6.0,
+        grid={"pendulum": np.linspace(-0.6, 0.6, 5)},
+        basin_t_final=12.0,
+        domain=DOMAIN,
+        region_samples=256,
+        seed=3,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -62,16 +69,14 @@ def test_region_and_basin_columns_are_their_functions(table, controllers, scenar
     assert table["PID-PBC"].basin_fraction < table["LQR"].basin_fraction == 1.0
 
 
-def test_robustness_runs_are_direct_runs_on_the_same_plants(table, controllers, scenarios,
-                                                             incline):
+def test_robustness_runs_are_direct_runs_on_the_same_plants(table, controllers, scenarios, incline):
     plants = mismatched_plants(incline, 0.2)
     assert [label for label, _ in plants] == ["model x0.8", "model x1.2"]
     assert table.robust_labels[:2] == ("q0[0], plant model x0.8", "q0[0], plant model x1.2")
     assert len(table.robust_labels) == 4  # two plants, noise, saturation
     for label, ctrl in zip(("PID-PBC", "LQR"), controllers, strict=True):
         row = table[label]
-        assert row.robust_runs == 4 and set(row.robust_by_kind) == {"model", "noise",
-                                                                   "saturation"}
+        assert row.robust_runs == 4 and set(row.robust_by_kind) == {"model", "noise", "saturation"}
         for k, (_, plant) in enumerate(plants):
             traj = pp.simulate(ctrl, Q0, t_final=scenarios.t_final, plant=plant, n_out=101)
             ok = traj.success and np.abs(traj.final_error()).max() <= 0.05
@@ -130,23 +135,27 @@ def test_other_robots_get_scaled_masses_and_inertias(incline):
         M = robot.mass_matrix(q)
         for f, plant in ((0.75, low), (1.25, high)):
             assert np.allclose(plant.mass_matrix(q), f * M, rtol=TOL_SCALED, atol=0.0)
-            assert plant.potential_energy(q) == pytest.approx(f * robot.potential_energy(q),
-                                                              rel=1e-9, abs=1e-12)
+            assert plant.potential_energy(q) == pytest.approx(
+                f * robot.potential_energy(q), rel=1e-9, abs=1e-12
+            )
     assert 'value="2.0"' in _scale_xml('<mass value="1.0"/>', 2.0)
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [
-    ({"q0": "abc"}, r"Scenarios.q0 must be configurations"),
-    ({"q0": [[np.nan, 0.0]]}, "finite configurations"),
-    ({"q0": Q0, "t_final": 0.0}, r"Scenarios.t_final must be in \(0, inf\)"),
-    ({"q0": Q0, "mass_length": 1.5}, r"mass_length must be in \[0, 1\)"),
-    ({"q0": Q0, "saturation": 0.0}, r"saturation must be in \(0, 1\)"),
-    ({"q0": Q0, "noise": "loud"}, "noise must be"),
-    ({"q0": Q0, "noise": [1e-3, 1e-2, 1.0]}, "noise must be one or two"),
-    ({"q0": Q0, "plants": "robot"}, "plants must be a sequence"),
-    ({"q0": Q0, "n_jobs": 0}, "n_jobs must be a nonzero integer"),
-    ({"q0": Q0, "region_samples": 10**400}, "exceeds the limit"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"q0": "abc"}, r"Scenarios.q0 must be configurations"),
+        ({"q0": [[np.nan, 0.0]]}, "finite configurations"),
+        ({"q0": Q0, "t_final": 0.0}, r"Scenarios.t_final must be in \(0, inf\)"),
+        ({"q0": Q0, "mass_length": 1.5}, r"mass_length must be in \[0, 1\)"),
+        ({"q0": Q0, "saturation": 0.0}, r"saturation must be in \(0, 1\)"),
+        ({"q0": Q0, "noise": "loud"}, "noise must be"),
+        ({"q0": Q0, "noise": [1e-3, 1e-2, 1.0]}, "noise must be one or two"),
+        ({"q0": Q0, "plants": "robot"}, "plants must be a sequence"),
+        ({"q0": Q0, "n_jobs": 0}, "n_jobs must be a nonzero integer"),
+        ({"q0": Q0, "region_samples": 10**400}, "exceeds the limit"),
+    ],
+)
 def test_bad_scenarios_are_refused(kwargs, match):
     with pytest.raises(pp.ConfigurationError, match=match):
         pp.Scenarios(**kwargs)

@@ -63,10 +63,18 @@ def world():
     traj = pp.simulate(ctrl, [0.1, 0.0], t_final=0.1, n_out=11)
     basin = pp.basin_map(ctrl, {"pendulum": [0.0, 0.1], "cart": [0.0, 0.1]}, 0.1, n_jobs=1)
     region = pp.region_of_attraction(ctrl, samples=16, seed=0)
-    scenarios = pp.Scenarios(q0=[0.1, 0.0], t_final=0.1, region_samples=16, mass_length=0.0,
-                             noise=None, saturation=None)
-    return {"robot": robot, "gains": gains, "ctrl": ctrl, "traj": traj, "basin": basin,
-            "region": region, "scenarios": scenarios}
+    scenarios = pp.Scenarios(
+        q0=[0.1, 0.0], t_final=0.1, region_samples=16, mass_length=0.0, noise=None, saturation=None
+    )
+    return {
+        "robot": robot,
+        "gains": gains,
+        "ctrl": ctrl,
+        "traj": traj,
+        "basin": basin,
+        "region": region,
+        "scenarios": scenarios,
+    }
 
 
 class _Timeout(BaseException):
@@ -95,10 +103,17 @@ def test_api_case_gets_its_named_error(case, world, tmp_path):
     from pidpbc_pin.viz.plots import plot_positions, save_figure
 
     ident, where, call, error, message = case
-    ns = {"pp": pp, "np": np, "tmp": tmp_path, "xml": world["robot"].urdf_xml,
-          "save_figure": save_figure, "save_html": save_html,
-          "plot": lambda: plot_positions(world["traj"]), "ctrl_traj": lambda: world["traj"],
-          **world}
+    ns = {
+        "pp": pp,
+        "np": np,
+        "tmp": tmp_path,
+        "xml": world["robot"].urdf_xml,
+        "save_figure": save_figure,
+        "save_html": save_html,
+        "plot": lambda: plot_positions(world["traj"]),
+        "ctrl_traj": lambda: world["traj"],
+        **world,
+    }
     expected = getattr(pp, error)
     try:
         _bounded(eval, call, ns)  # noqa: S307 - expressions of the corpus table
@@ -152,8 +167,11 @@ def _public() -> list[tuple[str, object]]:
 
 def _calls(name: str, obj, valid: dict) -> list[tuple[str, tuple, dict]]:
     sig = inspect.signature(obj)
-    kinds = (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.POSITIONAL_OR_KEYWORD,
-             inspect.Parameter.KEYWORD_ONLY)
+    kinds = (
+        inspect.Parameter.POSITIONAL_ONLY,
+        inspect.Parameter.POSITIONAL_OR_KEYWORD,
+        inspect.Parameter.KEYWORD_ONLY,
+    )
     params = [p for p in sig.parameters.values() if p.kind in kinds and not p.name.startswith("_")]
     required = [p for p in params if p.default is p.empty and p.kind != p.KEYWORD_ONLY]
     calls = []

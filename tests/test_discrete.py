@@ -69,16 +69,34 @@ def _replay(stepper, traj, dt: float, setpoints=()) -> tuple[np.ndarray, np.ndar
 
 
 CASES = {
-    "exact": dict(model="cart_pendulum_incline", gains=PAPER_GAINS, q0=Q0,
-                  setpoints=[(0.705, [0.0, -0.3])], kw={}),
-    "filtered": dict(model="cart_pendulum_incline",
-                     gains=PAPER_GAINS.replace(KD=0.0),
-                     q0=Q0, setpoints=[], kw={"derivative": "filtered",
-                                              "derivative_filter": (20.0, 20.0)}),
-    "no_cancellation": dict(model="cart_pendulum_incline", gains=PAPER_GAINS, q0=Q0,
-                            setpoints=[(0.5, [0.0, 0.2])], kw={"cancel_potential": False}),
-    "crane_m2": dict(model="overhead_crane", gains=CRANE_GAINS,
-                     q0=np.array([0.2, -0.1, 0.3, -0.2]), setpoints=[], kw={}),
+    "exact": dict(
+        model="cart_pendulum_incline",
+        gains=PAPER_GAINS,
+        q0=Q0,
+        setpoints=[(0.705, [0.0, -0.3])],
+        kw={},
+    ),
+    "filtered": dict(
+        model="cart_pendulum_incline",
+        gains=PAPER_GAINS.replace(KD=0.0),
+        q0=Q0,
+        setpoints=[],
+        kw={"derivative": "filtered", "derivative_filter": (20.0, 20.0)},
+    ),
+    "no_cancellation": dict(
+        model="cart_pendulum_incline",
+        gains=PAPER_GAINS,
+        q0=Q0,
+        setpoints=[(0.5, [0.0, 0.2])],
+        kw={"cancel_potential": False},
+    ),
+    "crane_m2": dict(
+        model="overhead_crane",
+        gains=CRANE_GAINS,
+        q0=np.array([0.2, -0.1, 0.3, -0.2]),
+        setpoints=[],
+        kw={},
+    ),
 }
 
 
@@ -88,9 +106,14 @@ def test_replay_matches_the_engines_sampled_data_mode(case):
     robot = pp.load_model(spec["model"])
     ctrl = pp.PIDPBC(robot, spec["gains"], np.zeros(robot.n), **spec["kw"])
     t_final = 1.2
-    traj = pp.simulate(ctrl, spec["q0"], t_final=t_final, control_period=T,
-                       setpoints=[(t, q) for t, q in spec["setpoints"]],
-                       t_eval=np.linspace(0.0, t_final, 121))
+    traj = pp.simulate(
+        ctrl,
+        spec["q0"],
+        t_final=t_final,
+        control_period=T,
+        setpoints=[(t, q) for t, q in spec["setpoints"]],
+        t_eval=np.linspace(0.0, t_final, 121),
+    )
     assert traj.success, traj.message
     stepper = ctrl.discrete(T)
     stepper.reset(spec["q0"], np.zeros(robot.n))
@@ -216,8 +239,7 @@ def _closed_loop(ctrl, robot, t_final: float, **kw) -> dict:
 
         sol = solve_ivp(rhs, (0.0, T), np.concatenate([q, v]), rtol=1e-10, atol=1e-12)
         q, v = sol.y[:2, -1], sol.y[2:, -1]
-    return dict(q=q, q_star=st.q_star, tau=np.array(taus), frozen=frozen, sync=sync,
-                stepper=st)
+    return dict(q=q, q_star=st.q_star, tau=np.array(taus), frozen=frozen, sync=sync, stepper=st)
 
 
 def test_limits_never_reached_change_nothing(ctrl):
@@ -246,8 +268,12 @@ def test_saturation_clips_and_conditional_integration_keeps_the_equilibrium(ctrl
 
 def test_urdf_effort_limits(robot):
     """The URDF's <limit effort> of the actuated joint (the cart's 1000 N lowered to 2.5 N)."""
-    np.testing.assert_array_equal(pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
-                                  .discrete(T, torque_limits="urdf").torque_limits[1], [1000.0])
+    np.testing.assert_array_equal(
+        pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
+        .discrete(T, torque_limits="urdf")
+        .torque_limits[1],
+        [1000.0],
+    )
     xml = robot.urdf_xml.replace('effort="1000.0"', 'effort="2.5"')
     assert xml != robot.urdf_xml
     other = pp.Robot.from_urdf(xml, ["cart"], gravity=robot.gravity, name="limited")

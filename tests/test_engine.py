@@ -89,8 +89,12 @@ def _incline_xml(**params):
 
 
 def _energy(robot, q, v):
-    return np.array([0.5 * vk @ robot.mass_matrix(qk) @ vk + robot.potential_energy(qk)
-                     for qk, vk in zip(q, v, strict=True)])
+    return np.array(
+        [
+            0.5 * vk @ robot.mass_matrix(qk) @ vk + robot.potential_energy(qk)
+            for qk, vk in zip(q, v, strict=True)
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------- any controller
@@ -110,8 +114,9 @@ def test_user_pd_controller_regulates_the_two_mass_spring():
     assert abs(tr.xi[-1, 0] - trap) <= 1e-4 * max(1.0, abs(trap)), (tr.xi[-1, 0], trap)
     for name in ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U"):
         assert getattr(tr, name) is None, name
-    np.testing.assert_allclose(tr.tau[:, 0], -4 * e - 4 * tr.v[:, 1] - 0.5 * tr.xi[:, 0],
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        tr.tau[:, 0], -4 * e - 4 * tr.v[:, 1] - 0.5 * tr.xi[:, 0], rtol=0, atol=1e-12
+    )
 
 
 def test_user_controller_in_sampled_data_holds_the_previous_rate():
@@ -174,8 +179,9 @@ def test_pidpbc_satisfies_the_protocol(ctrl):
     np.testing.assert_array_equal(tau, ctrl.torque(Q0, np.zeros(2), ctrl.initial_integrator(Q0)))
     np.testing.assert_array_equal(rate, ctrl.y_d(Q0, np.zeros(2)))
     c2 = ctrl.with_setpoint(np.array([0.0, -0.3]))
-    np.testing.assert_allclose(ctrl.state_jump(c2, np.zeros(1)),
-                               ctrl.integrator_jump(np.array([0.0, -0.3])), rtol=1e-14)
+    np.testing.assert_allclose(
+        ctrl.state_jump(c2, np.zeros(1)), ctrl.integrator_jump(np.array([0.0, -0.3])), rtol=1e-14
+    )
 
 
 @pytest.mark.parametrize(
@@ -221,8 +227,9 @@ def test_bad_options_name_the_argument(ctrl, kwargs, match):
 def test_plant_with_other_joints_is_refused(ctrl, robot):
     with pytest.raises(ConfigurationError, match="same joints in the same order"):
         pp.simulate(ctrl, Q0, plant=pp.load_model("cart_pole"))
-    xml = robot.urdf_xml.replace('name="pendulum" type="revolute"',
-                                 'name="pendulum" type="continuous"')
+    xml = robot.urdf_xml.replace(
+        'name="pendulum" type="revolute"', 'name="pendulum" type="continuous"'
+    )
     other = pp.Robot.from_urdf(xml, actuated=["cart"])
     with pytest.raises(ConfigurationError, match="pendulum: revolute vs continuous"):
         pp.simulate(ctrl, Q0, plant=other)
@@ -232,8 +239,9 @@ def test_plant_with_other_joints_is_refused(ctrl, robot):
 
 def test_the_same_plant_gives_the_same_run(ctrl, robot):
     a = pp.simulate(ctrl, Q0, t_final=2.0, n_out=21)
-    b = pp.simulate(ctrl, Q0, t_final=2.0, n_out=21,
-                    plant=pp.Robot.from_urdf(robot.urdf_xml, actuated=["cart"]))
+    b = pp.simulate(
+        ctrl, Q0, t_final=2.0, n_out=21, plant=pp.Robot.from_urdf(robot.urdf_xml, actuated=["cart"])
+    )
     np.testing.assert_array_equal(a.q, b.q)
     assert b.plant_name == "cart_pendulum_incline"
 
@@ -253,21 +261,35 @@ def test_urdf_damping_is_applied_and_balances_the_energy(robot):
     np.testing.assert_array_equal(D, [0.02, 0.0])
     zero = Zero(robot, D)
     q0 = np.array([0.5, 0.0])
-    tr = pp.simulate(zero, q0, t_final=3.0, n_out=61, plant=plant, record_dissipation=True,
-                     det_threshold=0.0, rtol=1e-10, atol=1e-12)
+    tr = pp.simulate(
+        zero,
+        q0,
+        t_final=3.0,
+        n_out=61,
+        plant=plant,
+        record_dissipation=True,
+        det_threshold=0.0,
+        rtol=1e-10,
+        atol=1e-12,
+    )
     assert tr.success, tr.message
     E = _energy(plant, tr.q, tr.v)
     balance = E - E[0] + tr.dissipation
     assert np.abs(balance).max() <= TOL_ENERGY * np.ptp(E), np.abs(balance).max()
     assert tr.dissipation[-1] > 1e-3  # the damping did take energy out
     # switched off, the energy is conserved instead
-    off = pp.simulate(zero, q0, t_final=3.0, n_out=61, plant=plant, damping=False,
-                      rtol=1e-10, atol=1e-12)
+    off = pp.simulate(
+        zero, q0, t_final=3.0, n_out=61, plant=plant, damping=False, rtol=1e-10, atol=1e-12
+    )
     E_off = _energy(plant, off.q, off.v)
     assert np.abs(E_off - E_off[0]).max() <= TOL_ENERGY * np.ptp(E)
     np.testing.assert_allclose(
-        tr.qdd[10], plant.forward_dynamics(tr.q[10], tr.v[10] * [1, 1], tr.tau[10])
-        - np.linalg.solve(plant.mass_matrix(tr.q[10]), D * tr.v[10]), rtol=1e-9, atol=1e-12)
+        tr.qdd[10],
+        plant.forward_dynamics(tr.q[10], tr.v[10] * [1, 1], tr.tau[10])
+        - np.linalg.solve(plant.mass_matrix(tr.q[10]), D * tr.v[10]),
+        rtol=1e-9,
+        atol=1e-12,
+    )
 
 
 def test_constant_disturbance_shifts_the_equilibrium_as_eq_z11_predicts(ctrl):
@@ -294,8 +316,9 @@ def test_heavier_plant_with_the_sec62_gains(ctrl):
     then short by 0.2 (M_c + m) g sin(psi), a constant matched disturbance; the loop still
     converges, to the offset the closed form of the previous test gives for that force."""
     p = pp.models.CartPendulumInclineParams()
-    heavy = pp.Robot.from_urdf(_incline_xml(pendulum_mass=1.2 * p.pendulum_mass,
-                                            cart_mass=1.2 * p.cart_mass))
+    heavy = pp.Robot.from_urdf(
+        _incline_xml(pendulum_mass=1.2 * p.pendulum_mass, cart_mass=1.2 * p.cart_mass)
+    )
     tr = pp.simulate(ctrl, Q0, t_final=30.0, n_out=301, plant=heavy)
     assert tr.success, tr.message
     # plant equilibrium tau = grad V_a^plant = 1.2 grad V_a^model: u = -d with
@@ -304,7 +327,9 @@ def test_heavier_plant_with_the_sec62_gains(ctrl):
     offset = K * d / (PAPER_GAINS.ka * 2.0)
     assert np.abs(tr.v[-1]).max() <= 1e-6, tr.v[-1]
     assert abs(tr.q[-1, 0]) <= TOL_OFFSET and abs(tr.q[-1, 1] - offset) <= TOL_OFFSET, (
-        tr.q[-1], offset)
+        tr.q[-1],
+        offset,
+    )
 
 
 def test_torque_saturation_is_applied_and_counted(ctrl):
@@ -327,14 +352,16 @@ def test_torque_saturation_is_applied_and_counted(ctrl):
     urdf = pp.simulate(ctrl, Q0, t_final=2.0, n_out=21, torque_limits="urdf")
     assert urdf.torque_saturation.count == 0
     assert urdf.torque_saturation.peak_ratio[0] == pytest.approx(
-        np.abs(urdf.tau).max() / 1000.0, rel=1e-12)
+        np.abs(urdf.tau).max() / 1000.0, rel=1e-12
+    )
 
 
 def test_torque_limits_urdf_needs_an_effort_limit(ctrl, robot):
     xml = robot.urdf_xml.replace('effort="1000.0"', 'effort="0.0"')
     with pytest.raises(ConfigurationError, match=r"no finite effort limit > 0.*'cart'"):
-        pp.simulate(ctrl, Q0, plant=pp.Robot.from_urdf(xml, actuated=["cart"]),
-                    torque_limits="urdf")
+        pp.simulate(
+            ctrl, Q0, plant=pp.Robot.from_urdf(xml, actuated=["cart"]), torque_limits="urdf"
+        )
 
 
 def test_velocity_limits_are_reported(ctrl, robot):
@@ -355,19 +382,28 @@ def test_measurement_noise_is_seen_by_the_controller_only():
     pd = PD(robot, np.array([0.0, 0.1]))
     std = (0.01, 0.05)
     q0 = np.array([0.1, -0.2])
-    tr = pp.simulate(pd, q0, t_final=2.0, t_eval=np.arange(0.0, 2.0 + 1e-9, 1e-3),
-                     control_period=1e-3, measurement_noise=std, seed=7)
+    tr = pp.simulate(
+        pd,
+        q0,
+        t_final=2.0,
+        t_eval=np.arange(0.0, 2.0 + 1e-9, 1e-3),
+        control_period=1e-3,
+        measurement_noise=std,
+        seed=7,
+    )
     seen = np.array(pd.seen[1:])  # skip the engine's initial check of the law
     true = np.column_stack([tr.q, tr.v])[: len(seen)]
     noise = seen - true
     assert abs(noise[:, :2].std() / 0.01 - 1) <= 0.05 and abs(noise[:, 2:].std() / 0.05 - 1) <= 0.05
     assert np.abs(noise.mean(axis=0)).max() <= 4 * 0.05 / math.sqrt(len(seen))
     pd.seen.clear()
-    again = pp.simulate(pd, q0, t_final=2.0, t_eval=tr.t, control_period=1e-3,
-                        measurement_noise=std, seed=7)
+    again = pp.simulate(
+        pd, q0, t_final=2.0, t_eval=tr.t, control_period=1e-3, measurement_noise=std, seed=7
+    )
     np.testing.assert_array_equal(again.q, tr.q)
-    other = pp.simulate(pd, q0, t_final=2.0, t_eval=tr.t, control_period=1e-3,
-                        measurement_noise=std, seed=8)
+    other = pp.simulate(
+        pd, q0, t_final=2.0, t_eval=tr.t, control_period=1e-3, measurement_noise=std, seed=8
+    )
     assert np.abs(other.q - tr.q).max() > 0
 
 
@@ -408,9 +444,12 @@ def _case(name, robot):
         crane = pp.load_model("overhead_crane")
         return pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), np.array([0.3, -0.2, -0.5, 0.4]), {}
     c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2), cancel_potential=(name != "no cancel"))
-    kw = {"static": {"form": "static"}, "sampled": {"control_period": 2e-3},
-          "heavier plant": {"plant": pp.Robot.from_urdf(_incline_xml(cart_mass=0.55))},
-          "noise": {"control_period": 2e-3, "measurement_noise": 1e-3, "seed": 1}}
+    kw = {
+        "static": {"form": "static"},
+        "sampled": {"control_period": 2e-3},
+        "heavier plant": {"plant": pp.Robot.from_urdf(_incline_xml(cart_mass=0.55))},
+        "noise": {"control_period": 2e-3, "measurement_noise": 1e-3, "seed": 1},
+    }
     return c, Q0, kw.get(name, {})
 
 
@@ -436,16 +475,19 @@ def test_recorded_diagnostics_match_the_per_sample_methods(robot, name):
         np.testing.assert_allclose(tr.y_d[k], ck.y_d(qk, vk), rtol=1e-12, atol=1e-14)
         np.testing.assert_allclose(tr.u[k], ck.input_u(qk, tr.tau[k]), rtol=1e-12, atol=1e-13)
         if kw.get("form") == "static":
-            np.testing.assert_allclose(z1, ck.initial_integrator(qk), rtol=0,
-                                       atol=TOL_DIAG_HU * np.abs(tr.z1).max())
+            np.testing.assert_allclose(
+                z1, ck.initial_integrator(qk), rtol=0, atol=TOL_DIAG_HU * np.abs(tr.z1).max()
+            )
 
 
 def test_the_engine_does_not_import_the_controller_module():
     import subprocess
     import sys
 
-    code = ("import sys, pidpbc_pin.simulation as s; "
-            "print('pidpbc_pin.controller' in sys.modules, 'scipy.integrate' in sys.modules)")
+    code = (
+        "import sys, pidpbc_pin.simulation as s; "
+        "print('pidpbc_pin.controller' in sys.modules, 'scipy.integrate' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
 
@@ -453,8 +495,7 @@ def test_the_engine_does_not_import_the_controller_module():
 # ---------------------------------------------------------------------------- fixed step
 def test_sampled_data_is_one_rk4_integration_per_tick(ctrl):
     """1 kHz for 1 s with outputs on the ticks: exactly 4 evaluations (one RK4 step) a tick."""
-    tr = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=np.linspace(0.0, 1.0, 101),
-                     control_period=1e-3)
+    tr = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=np.linspace(0.0, 1.0, 101), control_period=1e-3)
     assert tr.success and tr.nfev == 4 * 1000, tr.nfev
 
 
@@ -464,8 +505,10 @@ def test_sampled_data_fixed_step_error_is_fourth_order_and_small(ctrl):
     t_eval = np.linspace(0.0, 2.0, 21)
     kw = {"t_final": 2.0, "t_eval": t_eval, "control_period": 4e-3}
     ref = pp.simulate(ctrl, Q0, max_step=1.25e-4, **kw)
-    errs = [float(np.abs(pp.simulate(ctrl, Q0, max_step=h, **kw).q - ref.q).max())
-            for h in (1e-3, 5e-4, 2.5e-4)]
+    errs = [
+        float(np.abs(pp.simulate(ctrl, Q0, max_step=h, **kw).q - ref.q).max())
+        for h in (1e-3, 5e-4, 2.5e-4)
+    ]
     assert errs[0] <= 1e-7, errs
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
     assert all(10.0 <= r <= 22.0 for r in ratios), (errs, ratios)

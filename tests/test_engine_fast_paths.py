@@ -28,8 +28,11 @@ Q0 = np.array([math.radians(20.0), -0.6])
 
 def _loop(ctrl, q0, **changes):
     """A ClosedLoop with simulate's defaults and ``changes``."""
-    kw = {k: p.default for k, p in inspect.signature(simulate).parameters.items()
-          if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")}
+    kw = {
+        k: p.default
+        for k, p in inspect.signature(simulate).parameters.items()
+        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
+    }
     kw.update(changes)
     return closed_loop.ClosedLoop(options.make_options(ctrl, q0, None, 1.0, (), kw))
 
@@ -48,7 +51,7 @@ def _states(loop, rng, count=20):
     out = []
     for _ in range(count):
         x = x0.copy()
-        x[:2 * n] += rng.normal(0.0, 0.1, 2 * n)
+        x[: 2 * n] += rng.normal(0.0, 0.1, 2 * n)
         out.append(x)
     return out
 

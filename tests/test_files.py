@@ -48,8 +48,7 @@ def test_a_complete_write_replaces_the_file(tmp_path):
 
 @pytest.mark.parametrize("mode", ["w", "wb"])
 @pytest.mark.parametrize("fault", [RuntimeError, KeyboardInterrupt])
-def test_a_write_broken_in_the_middle_leaves_the_old_file_and_no_temporary(tmp_path, mode,
-                                                                         fault):
+def test_a_write_broken_in_the_middle_leaves_the_old_file_and_no_temporary(tmp_path, mode, fault):
     target = tmp_path / "a.dat"
     target.write_text(OLD, encoding="utf-8")
     chunk = "x" * 65536 if mode == "w" else b"x" * 65536
@@ -142,10 +141,16 @@ def test_two_writers_of_one_file_never_interleave(tmp_path):
         (lambda d: str(d), {}, r"is a folder; give a file path"),
         (lambda d: str(d / "missing" / "f.txt"), {}, r"the folder '.*missing' does not exist"),
         (lambda d: str(d / "a_file" / "f.txt"), {}, r"'.*a_file' is a file, not a folder"),
-        (lambda d: str(d / "a_file" / "sub" / "f.txt"), {"create_parents": True},
-         r"is a file, not a folder|cannot create the folder"),
-        (lambda d: "/proc/pidpbc/f.txt", {"create_parents": True},
-         r"cannot create the folder '/proc/pidpbc'"),
+        (
+            lambda d: str(d / "a_file" / "sub" / "f.txt"),
+            {"create_parents": True},
+            r"is a file, not a folder|cannot create the folder",
+        ),
+        (
+            lambda d: "/proc/pidpbc/f.txt",
+            {"create_parents": True},
+            r"cannot create the folder '/proc/pidpbc'",
+        ),
         (lambda d: "/proc/f.txt", {}, r"cannot create a file in '/proc'|not writable"),
         (lambda d: "a\0b", {}, r"contains a NUL character"),
     ],
@@ -165,8 +170,9 @@ def test_bad_mode(tmp_path):
             pass
 
 
-@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0,
-                    reason="needs POSIX permissions enforced (not root)")
+@pytest.mark.skipif(
+    os.name != "posix" or os.geteuid() == 0, reason="needs POSIX permissions enforced (not root)"
+)
 def test_unwritable_folder(tmp_path):
     ro = tmp_path / "ro"
     ro.mkdir()
@@ -273,12 +279,29 @@ def test_ctrl_c_ends_pidpbc_simulate_with_130_and_one_line(tmp_path):
     import pty
 
     out = tmp_path / "out"
-    argv = ["simulate", "cart_pendulum_incline", "--gains", pp.SEC_6_2.cli_gains(),
-            "--q-star", "0", "0", "--q0", "0.3", "-0.6", "--t-final", "10000", "--out", str(out)]
+    argv = [
+        "simulate",
+        "cart_pendulum_incline",
+        "--gains",
+        pp.SEC_6_2.cli_gains(),
+        "--q-star",
+        "0",
+        "0",
+        "--q0",
+        "0.3",
+        "-0.6",
+        "--t-final",
+        "10000",
+        "--out",
+        str(out),
+    ]
     master, slave = pty.openpty()
     proc = subprocess.Popen(
-        console_command() + argv, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
-        stderr=slave, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        console_command() + argv,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=slave,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     os.close(slave)
     try:
@@ -296,8 +319,9 @@ def test_ctrl_c_ends_pidpbc_simulate_with_130_and_one_line(tmp_path):
     assert proc.returncode == 130, (proc.returncode, stderr)
     assert "Traceback" not in stderr, stderr
     last = stderr.rstrip("\n").split("\n")[-1]
-    assert re.fullmatch(r"pidpbc: interrupted \(Ctrl-C\); files already written are complete",
-                        last), stderr
+    assert re.fullmatch(
+        r"pidpbc: interrupted \(Ctrl-C\); files already written are complete", last
+    ), stderr
     assert stderr.count("pidpbc:") == 1, stderr
     assert out.is_dir() and list(out.iterdir()) == [], "no output expected before the end"
 
@@ -310,16 +334,39 @@ def test_simulate_writes_data_first_and_reports_a_missing_mesh_on_one_line(tmp_p
     xml = (pp.load_model("cart_pole").urdf_xml or "").replace(
         '<visual name="cart_body">',
         '<visual name="scan"><geometry><mesh filename="package://nowhere/missing.stl"/>'
-        '</geometry></visual><visual name="cart_body">', 1)
+        '</geometry></visual><visual name="cart_body">',
+        1,
+    )
     assert "missing.stl" in xml
     urdf = tmp_path / "meshless.urdf"
     urdf.write_text(xml, encoding="utf-8")
     out = tmp_path / "o"
     code = subprocess.run(
-        [sys.executable, "-m", "pidpbc_pin.cli", "simulate", str(urdf), "--actuated", "cart",
-         "--gains", pp.SEC_6_2.cli_gains(), "--q-star", "0", "0", "--q0", "0.1",
-         "0", "--t-final", "0.2", "--quiet", "--out", str(out)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            "-m",
+            "pidpbc_pin.cli",
+            "simulate",
+            str(urdf),
+            "--actuated",
+            "cart",
+            "--gains",
+            pp.SEC_6_2.cli_gains(),
+            "--q-star",
+            "0",
+            "0",
+            "--q0",
+            "0.1",
+            "0",
+            "--t-final",
+            "0.2",
+            "--quiet",
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     names = sorted(p.name for p in out.iterdir())
     for name in ("cart_pole.npz", "cart_pole.csv", "cart_pole_trajectory.png"):
@@ -349,8 +396,10 @@ def _corrupt_member(data: bytes) -> bytes:
 @pytest.mark.parametrize(
     "make, message",
     [
-        (lambda good, d: good[: len(good) // 2],
-         r"not an \.npz archive \(File is not a zip file\)"),
+        (
+            lambda good, d: good[: len(good) // 2],
+            r"not an \.npz archive \(File is not a zip file\)",
+        ),
         (lambda good, d: good[:100], r"not an \.npz archive"),
         (lambda good, d: b"", r"not an \.npz archive"),
         (lambda good, d: b"t,q\n0,1\n", r"not an \.npz archive"),

@@ -61,8 +61,19 @@ def test_pytest_runs_from_a_plain_install_and_from_the_source_tree(tmp_path):
     (src / "tests").mkdir()
     (src / "tests" / "test_probe.py").write_text(PROBE, encoding="utf-8")
     site = tmp_path / "site"
-    cmd = [sys.executable, "-m", "pip", "install", "--no-deps", "--no-compile", "--quiet",
-           "--disable-pip-version-check", "--target", str(site), str(src)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pip",
+        "install",
+        "--no-deps",
+        "--no-compile",
+        "--quiet",
+        "--disable-pip-version-check",
+        "--target",
+        str(site),
+        str(src),
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     if proc.returncode != 0 and "Could not find a version that satisfies" in proc.stderr:
         pytest.skip("pip could not fetch the build backend (no package index reachable)")
@@ -76,7 +87,11 @@ def test_pytest_runs_from_a_plain_install_and_from_the_source_tree(tmp_path):
         env = dict(os.environ, PYTHONPATH=str(site), EXPECT_PIDPBC_ROOT=str(expected))
         run = subprocess.run(
             [*command, "-q", "-p", "no:cacheprovider", "tests/test_probe.py"],
-            capture_output=True, text=True, env=env, cwd=src, timeout=300,
+            capture_output=True,
+            text=True,
+            env=env,
+            cwd=src,
+            timeout=300,
         )
         assert run.returncode == 0, (command, run.stdout[-3000:], run.stderr[-2000:])
         assert "2 passed" in run.stdout, run.stdout

@@ -80,7 +80,7 @@ def test_undeclared_world_link_is_the_world_frame(plain):
     robot = pp.Robot.from_urdf(DATA / "world_undeclared.urdf")
     (note,) = robot.load_notes
     assert "parent link 'world' of joint(s) 'cart' is not declared" in note
-    assert "added <link name=\"world\"/>" in note
+    assert 'added <link name="world"/>' in note
     _same_dynamics(robot, plain)
 
 
@@ -88,8 +88,11 @@ def test_pinocchio_messages_go_into_the_exception():
     xml = _text("spaces_in_names.urdf").replace(
         '<limit lower="-1" upper="1" effort="20" velocity="5"/>', ""
     )
-    with pytest.raises(URDFError, match=r"Pinocchio could not build the model: Joint \[cart "
-                       r"slide\] is of type PRISMATIC without limits"):
+    with pytest.raises(
+        URDFError,
+        match=r"Pinocchio could not build the model: Joint \[cart "
+        r"slide\] is of type PRISMATIC without limits",
+    ):
         pp.Robot.from_urdf(xml)
 
 
@@ -104,8 +107,8 @@ def test_pinocchio_messages_of_a_file_it_loads_anyway_are_noted():
 
 
 @pytest.mark.parametrize(
-    "name, robot_name", [("latin1_declared.urdf", "latin1_caf\u00e9"),
-                         ("utf16_bom.urdf", "utf16_\u00fcber")]
+    "name, robot_name",
+    [("latin1_declared.urdf", "latin1_caf\u00e9"), ("utf16_bom.urdf", "utf16_\u00fcber")],
 )
 def test_text_is_decoded_as_the_file_declares(plain, name, robot_name):
     robot = pp.Robot.from_urdf(DATA / name)
@@ -122,8 +125,10 @@ def test_text_is_decoded_as_the_file_declares(plain, name, robot_name):
     "name, message",
     [
         ("binary.urdf", r"the file is binary \(it contains NUL bytes"),
-        ("latin1_undeclared.urdf",
-         r"not valid utf-8 text \(the default \(no declaration\) encoding\): byte 0xe9"),
+        (
+            "latin1_undeclared.urdf",
+            r"not valid utf-8 text \(the default \(no declaration\) encoding\): byte 0xe9",
+        ),
     ],
 )
 def test_text_that_is_not_what_it_says_is_a_urdf_error(name, message):
@@ -155,8 +160,9 @@ def test_spaces_in_joint_names_load_and_work():
 
 
 def test_cli_check_with_spaces_in_names(capsys):
-    code = cli.main(["check", str(DATA / "spaces_in_names.urdf"), "--actuated", "cart slide",
-                     "--samples", "16"])
+    code = cli.main(
+        ["check", str(DATA / "spaces_in_names.urdf"), "--actuated", "cart slide", "--samples", "16"]
+    )
     out, err = capsys.readouterr()
     assert code == cli.EXIT_OK, err
     assert "(pole hinge, cart slide)" in out
@@ -170,9 +176,12 @@ def _box_moments(mass: float, sides: np.ndarray) -> np.ndarray:
 
 def test_missing_meshes_become_primitives_with_a_warning_naming_the_files():
     robot = pp.Robot.from_urdf(DATA / "missing_mesh.urdf")
-    with pytest.warns(MeshNotFoundWarning, match=r"2 visual mesh\(es\) not found: "
-                      r"'package://corpus_description/meshes/pole.stl' \(link 'pole_link'\), "
-                      r"'./meshes/sensor.dae' \(link 'sensor_link'\)"):
+    with pytest.warns(
+        MeshNotFoundWarning,
+        match=r"2 visual mesh\(es\) not found: "
+        r"'package://corpus_description/meshes/pole.stl' \(link 'pole_link'\), "
+        r"'./meshes/sensor.dae' \(link 'sensor_link'\)",
+    ):
         gmodel = robot.visual_model
     shapes = {g.name.split("_")[0]: g.geometry for g in gmodel.geometryObjects}
     assert gmodel.ngeoms == 2
@@ -196,9 +205,23 @@ def test_missing_meshes_become_primitives_with_a_warning_naming_the_files():
 
 
 def test_simulate_writes_every_file_for_a_robot_with_missing_meshes(tmp_path, capsys):
-    argv = ["simulate", str(DATA / "missing_mesh.urdf"), "--gains", "ke=2,ka=3,ku=-7,KP=1,KI=2",
-            "--q-star", "0", "0", "--q0", "0.02", "0", "--t-final", "0.1", "--out",
-            str(tmp_path), "--quiet"]
+    argv = [
+        "simulate",
+        str(DATA / "missing_mesh.urdf"),
+        "--gains",
+        "ke=2,ka=3,ku=-7,KP=1,KI=2",
+        "--q-star",
+        "0",
+        "0",
+        "--q0",
+        "0.02",
+        "0",
+        "--t-final",
+        "0.1",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+    ]
     with pytest.warns(MeshNotFoundWarning, match="pole.stl"):
         code = cli.main(argv)
     out, err = capsys.readouterr()
@@ -239,21 +262,31 @@ def test_primitive_sizes_for_point_masses_and_rods():
 @pytest.mark.parametrize(
     "name, message",
     [
-        ("inertia_indefinite.urdf",
-         r"link 'pole_link' has an inertia tensor that is not positive semi-definite: "
-         r"principal moments -0.001, 0.001, 0.003"),
-        ("inertia_triangle.urdf",
-         r"link 'pole_link' has principal moments 0.001, 0.001, 0.003 kg m\^2 that violate the "
-         r"triangle inequality I1 \+ I2 >= I3"),
+        (
+            "inertia_indefinite.urdf",
+            r"link 'pole_link' has an inertia tensor that is not positive semi-definite: "
+            r"principal moments -0.001, 0.001, 0.003",
+        ),
+        (
+            "inertia_triangle.urdf",
+            r"link 'pole_link' has principal moments 0.001, 0.001, 0.003 kg m\^2 that violate the "
+            r"triangle inequality I1 \+ I2 >= I3",
+        ),
         ("inertia_nan.urdf", r"link 'pole_link' has a non-finite inertia ixx='nan'"),
-        ("inertial_origin_inf.urdf",
-         r"link 'pole_link' inertial origin xyz '0 0 inf' is not finite"),
-        ("massless_with_inertia.urdf",
-         r"link 'pole_link' has mass 0 but a nonzero inertia tensor .* needs a positive mass"),
+        (
+            "inertial_origin_inf.urdf",
+            r"link 'pole_link' inertial origin xyz '0 0 inf' is not finite",
+        ),
+        (
+            "massless_with_inertia.urdf",
+            r"link 'pole_link' has mass 0 but a nonzero inertia tensor .* needs a positive mass",
+        ),
         ("limits_inverted.urdf", r"joint 'cart' has limits lower=1 > upper=-1"),
-        ("xacro_substitution.urdf",
-         r"attribute lower='\$\{-cart_range\}' of <limit> is an unexpanded xacro expression; "
-         r"run xacro first"),
+        (
+            "xacro_substitution.urdf",
+            r"attribute lower='\$\{-cart_range\}' of <limit> is an unexpanded xacro expression; "
+            r"run xacro first",
+        ),
         ("xacro_include.urdf", r"xacro element <xacro:include>.*run xacro first"),
         ("xacro_undeclared_prefix.urdf", r"<xacro:...> elements.*run xacro first"),
     ],
@@ -273,8 +306,10 @@ def _with_pole_inertial(inertial: str) -> str:
 
 def test_triangle_inequality_has_a_stated_tolerance_for_cad_rounding():
     # a thin rod whose moments were rounded to 4 digits: I1 + I2 = I3 (1 - 5e-4)
-    rod = '<origin xyz="0 0 0.15"/><mass value="0.2"/><inertia ixx="{}" ixy="0" ixz="0" ' \
-          'iyy="1.5e-3" iyz="0" izz="{}"/>'
+    rod = (
+        '<origin xyz="0 0 0.15"/><mass value="0.2"/><inertia ixx="{}" ixy="0" ixz="0" '
+        'iyy="1.5e-3" iyz="0" izz="{}"/>'
+    )
     pp.Robot.from_urdf(_with_pole_inertial(rod.format("1.49925e-3", "0")))
     short = (1.0 - 2 * INERTIA_RTOL) * 1.5e-3
     with pytest.raises(URDFError, match="triangle inequality"):
@@ -284,8 +319,11 @@ def test_triangle_inequality_has_a_stated_tolerance_for_cad_rounding():
 @pytest.mark.parametrize(
     "old, new, message",
     [
-        ('<origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis', '<origin xyz="0 nan 0"/>\n    <axis',
-         r"joint 'pole hinge' origin xyz '0 nan 0' is not finite"),
+        (
+            '<origin xyz="0 0 0" rpy="0 0 0"/>\n    <axis',
+            '<origin xyz="0 nan 0"/>\n    <axis',
+            r"joint 'pole hinge' origin xyz '0 nan 0' is not finite",
+        ),
         ('<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>', r"joint 'pole hinge' has the zero axis"),
         ('<axis xyz="0 1 0"/>', '<axis xyz="0 inf 0"/>', r"joint 'pole hinge' axis xyz"),
         ('effort="20"', 'effort="-1"', r"joint 'cart slide' has a negative effort limit '-1'"),
@@ -301,43 +339,72 @@ def test_joint_numbers_are_checked(old, new, message):
 
 def test_massless_sensor_frames_on_fixed_joints_stay_accepted():
     # a rounded, slightly indefinite tensor on a massless link: it carries no dynamics
-    robot = pp.Robot.from_urdf(_text("missing_mesh.urdf").replace(
-        '<inertia ixx="1e-9" ixy="0" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/>',
-        '<inertia ixx="1e-9" ixy="5e-9" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/>',
-    ))
+    robot = pp.Robot.from_urdf(
+        _text("missing_mesh.urdf").replace(
+            '<inertia ixx="1e-9" ixy="0" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/>',
+            '<inertia ixx="1e-9" ixy="5e-9" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/>',
+        )
+    )
     assert robot.n == 2
 
 
 def test_a_non_physical_tensor_on_a_fixed_link_is_a_note():
     # as on TIAGo's antenna links (example-robot-data): 1 mg with an indefinite tensor
-    robot = pp.Robot.from_urdf(_text("missing_mesh.urdf").replace(
-        '<mass value="0"/><inertia ixx="1e-9" ixy="0" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/>',
-        '<mass value="1e-6"/><inertia ixx="2e-8" ixy="6e-8" ixz="0" iyy="3e-8" iyz="0" '
-        'izz="4e-8"/>',
-    ))
+    robot = pp.Robot.from_urdf(
+        _text("missing_mesh.urdf").replace(
+            '<mass value="0"/><inertia ixx="1e-9" ixy="0" ixz="0" iyy="1e-9" iyz="0" izz="1e-9"/>',
+            '<mass value="1e-6"/><inertia ixx="2e-8" ixy="6e-8" ixz="0" iyy="3e-8" iyz="0" '
+            'izz="4e-8"/>',
+        )
+    )
     (note,) = robot.load_notes
-    assert note.startswith("link 'sensor_link' has an inertia tensor that is not positive "
-                           "semi-definite") and "fixed to its parent body" in note
+    assert (
+        note.startswith(
+            "link 'sensor_link' has an inertia tensor that is not positive semi-definite"
+        )
+        and "fixed to its parent body" in note
+    )
 
 
 # ---------------------------------------------------------------------------- arguments
 @pytest.mark.parametrize(
     "kwargs, error, message",
     [
-        (dict(actuated=123), ActuationError,
-         r"actuated must be a joint name or a sequence of joint names, got int: 123"),
-        (dict(actuated=[["cart"]]), ActuationError,
-         r"actuated\[0\] must be a joint name \(str\), got list: \['cart'\]"),
-        (dict(actuated=["cart"], springs={"pole": "stiff"}), ConfigurationError,
-         r"springs\['pole'\] must be a finite stiffness k .* got 'stiff'"),
-        (dict(actuated=["cart"], springs={"pole": (1.0, 0.0, 2.0)}), ConfigurationError,
-         r"springs\['pole'\] must be .* a pair \(k, rest\), got \(1.0, 0.0, 2.0\)"),
-        (dict(actuated=["cart"], springs={"pole": float("nan")}), ConfigurationError,
-         r"springs\['pole'\] must be a finite stiffness"),
-        (dict(actuated=["cart"], springs=[("pole", 1.0)]), ConfigurationError,
-         r"springs must be a mapping"),
-        (dict(actuated=["cart"], gravity="down"), ConfigurationError,
-         r"gravity must be 3 finite numbers \[m/s\^2\] .* got 'down'"),
+        (
+            dict(actuated=123),
+            ActuationError,
+            r"actuated must be a joint name or a sequence of joint names, got int: 123",
+        ),
+        (
+            dict(actuated=[["cart"]]),
+            ActuationError,
+            r"actuated\[0\] must be a joint name \(str\), got list: \['cart'\]",
+        ),
+        (
+            dict(actuated=["cart"], springs={"pole": "stiff"}),
+            ConfigurationError,
+            r"springs\['pole'\] must be a finite stiffness k .* got 'stiff'",
+        ),
+        (
+            dict(actuated=["cart"], springs={"pole": (1.0, 0.0, 2.0)}),
+            ConfigurationError,
+            r"springs\['pole'\] must be .* a pair \(k, rest\), got \(1.0, 0.0, 2.0\)",
+        ),
+        (
+            dict(actuated=["cart"], springs={"pole": float("nan")}),
+            ConfigurationError,
+            r"springs\['pole'\] must be a finite stiffness",
+        ),
+        (
+            dict(actuated=["cart"], springs=[("pole", 1.0)]),
+            ConfigurationError,
+            r"springs must be a mapping",
+        ),
+        (
+            dict(actuated=["cart"], gravity="down"),
+            ConfigurationError,
+            r"gravity must be 3 finite numbers \[m/s\^2\] .* got 'down'",
+        ),
     ],
 )
 def test_bad_arguments_name_themselves(kwargs, error, message):
@@ -351,15 +418,21 @@ def test_spring_forms_accepted(plain):
 
 
 def test_samples_are_capped_before_allocating(plain):
-    with pytest.raises(ConfigurationError, match=rf"samples = {10**9} exceeds the limit "
-                       rf"MAX_SAMPLES = {MAX_SAMPLES}"):
+    with pytest.raises(
+        ConfigurationError,
+        match=rf"samples = {10**9} exceeds the limit "
+        rf"MAX_SAMPLES = {MAX_SAMPLES}",
+    ):
         pp.check_assumptions(plain, samples=10**9)
 
 
 @pytest.mark.parametrize("bad", [0.0, 1.0, -1e-3, float("nan"), "1e-3", True])
 def test_tolerance_is_validated(plain, bad):
-    with pytest.raises(ConfigurationError, match=r"tolerance must be a relative tolerance, a "
-                       r"number in \(0, 1\)"):
+    with pytest.raises(
+        ConfigurationError,
+        match=r"tolerance must be a relative tolerance, a "
+        r"number in \(0, 1\)",
+    ):
         pp.check_assumptions(plain, samples=4, tolerance=bad)
     with pytest.raises(ConfigurationError, match=r"equilibrium_tol must be"):
         pp.PIDPBC(plain, GAINS, [0.0, 0.0], equilibrium_tol=bad, check_class=False)
@@ -418,19 +491,21 @@ def test_q_a_follows_the_order_of_actuated():
         q, v, z1 = rng.uniform(lo, hi), rng.normal(size=4), rng.normal(size=2)
         M = crane.mass_matrix(q)
         np.testing.assert_allclose(swapped.mass_matrix(q[P]), M[np.ix_(P, P)], rtol=1e-15)
-        np.testing.assert_allclose(swapped.potential_gradient(q[P]), crane.potential_gradient(q)[P],
-                                   rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(
+            swapped.potential_gradient(q[P]), crane.potential_gradient(q)[P], rtol=1e-15, atol=1e-15
+        )
         qdd = crane.forward_dynamics(q, v, z1)
-        np.testing.assert_allclose(swapped.forward_dynamics(q[P], v[P], z1[::-1]), qdd[P],
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            swapped.forward_dynamics(q[P], v[P], z1[::-1]), qdd[P], rtol=1e-12, atol=1e-12
+        )
         tau = c1.torque(q, v, z1)
-        np.testing.assert_allclose(c2.torque(q[P], v[P], z1[::-1]), tau[::-1],
-                                   rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(
+            c2.torque(q[P], v[P], z1[::-1]), tau[::-1], rtol=1e-10, atol=1e-12
+        )
         # the NumPy kernel (the compiled one serves torque() when Numba is installed)
         tau_np, _, _ = c2._torque_exact(q[P], v[P], z1[::-1], compiled=False)
         np.testing.assert_allclose(tau_np, tau[::-1], rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(c2.y_d(q[P], v[P]), c1.y_d(q, v)[::-1], rtol=1e-12,
-                                   atol=1e-12)
+        np.testing.assert_allclose(c2.y_d(q[P], v[P]), c1.y_d(q, v)[::-1], rtol=1e-12, atol=1e-12)
     r1 = pp.check_assumptions(crane, samples=16)
     r2 = pp.check_assumptions(swapped, samples=16)
     assert [r.holds for r in r1] == [r.holds for r in r2]
@@ -457,8 +532,11 @@ def test_cad_offset_fails_a8_at_the_default_and_passes_a_looser_tolerance(cad):
 
 
 def test_cad_q_star_zero_offers_a_nearest_equilibrium_that_round_trips(cad):
-    with pytest.raises(EquilibriumError, match=r"nearest assignable q_u\* = \[(.*)\], i\.e\. "
-                       r"q\* = \[(.*)\]") as exc:
+    with pytest.raises(
+        EquilibriumError,
+        match=r"nearest assignable q_u\* = \[(.*)\], i\.e\. "
+        r"q\* = \[(.*)\]",
+    ) as exc:
         pp.PIDPBC(cad, GAINS, [0.0, 0.0], assumption_tol=CAD_TOL)
     err = exc.value
     # the centre of mass of pendulum + wheel is 24 um / 0.12 m off: q_u* = -atan(2e-4)
@@ -488,13 +566,17 @@ def test_q_star_nearest_is_found_stored_and_reported(cad):
     residual = np.linalg.norm(cad.potential_gradient(ctrl.q_star)[:1])
     assert residual < 1e-15 and ctrl.q_star[1] == 0.0
     assert ctrl.q_star[0] == pytest.approx(-2.0e-4, rel=1e-5)
-    assert ctrl.equilibrium_note.startswith("q* = nearest assignable equilibrium from the "
-                                            "guess [0.0, 0.0]: q* = [")
+    assert ctrl.equilibrium_note.startswith(
+        "q* = nearest assignable equilibrium from the guess [0.0, 0.0]: q* = ["
+    )
     moved = pp.PIDPBC(cad, GAINS, "nearest", q_star_guess=[0.1, 1.5], assumption_tol=CAD_TOL)
     assert moved.q_star[1] == 1.5
     assert np.linalg.norm(cad.potential_gradient(moved.q_star)[:1]) < 1e-12
-    with pytest.raises(ConfigurationError, match="q_star must be 2 finite numbers .* got str "
-                       "'closest'; the only string accepted is 'nearest'"):
+    with pytest.raises(
+        ConfigurationError,
+        match="q_star must be 2 finite numbers .* got str "
+        "'closest'; the only string accepted is 'nearest'",
+    ):
         pp.PIDPBC(cad, GAINS, "closest", assumption_tol=CAD_TOL)
     with pytest.raises(ConfigurationError, match="q_star_guess is only used"):
         pp.PIDPBC(cad, GAINS, [0.0, 0.0], q_star_guess=[0, 0], assumption_tol=CAD_TOL)
@@ -503,8 +585,11 @@ def test_q_star_nearest_is_found_stored_and_reported(cad):
 def test_q_star_nearest_without_a_root_says_so():
     # an unactuated cart with gravity along its rail: grad V_u = (m_c + m_p) g never vanishes
     robot = pp.Robot.from_urdf(_text("namespace_default.urdf"), ["pole"], gravity=(9.81, 0, 0))
-    with pytest.raises(EquilibriumError, match=r"q_star='nearest': the root find of grad "
-                       r"V_u\(q_u\) = 0 from q_u = \[0.0\] did not converge"):
+    with pytest.raises(
+        EquilibriumError,
+        match=r"q_star='nearest': the root find of grad "
+        r"V_u\(q_u\) = 0 from q_u = \[0.0\] did not converge",
+    ):
         pp.PIDPBC(robot, GAINS, "nearest", check_class=False)
 
 
@@ -523,8 +608,19 @@ def test_cli_q_star_nearest_and_tol(tmp_path, capsys):
     code = cli.main(["check", path, "--samples", "32", "--tol", "1e-3"])
     out, _ = capsys.readouterr()
     assert code == cli.EXIT_OK and "<= 1e-03" in out
-    argv = ["simulate", path, "--gains", "ke=2,ka=3,ku=-7,KP=1,KI=2", "--t-final", "0.05",
-            "--out", str(tmp_path), "--quiet", "--tol", "1e-3"]
+    argv = [
+        "simulate",
+        path,
+        "--gains",
+        "ke=2,ka=3,ku=-7,KP=1,KI=2",
+        "--t-final",
+        "0.05",
+        "--out",
+        str(tmp_path),
+        "--quiet",
+        "--tol",
+        "1e-3",
+    ]
     code = cli.main([*argv, "--q-star", "0", "0"])
     out, err = capsys.readouterr()
     assert code == cli.EXIT_BAD_INPUT and "nearest assignable q_u* = [-0.000199999" in err

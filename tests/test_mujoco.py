@@ -89,11 +89,13 @@ def _residuals(robot, plant, samples=48, seed=3):
         M = robot.mass_matrix(q)
         worst["M"] = max(worst["M"], np.abs(plant.mass_matrix(q) - M).max() / np.abs(M).max())
         b = robot.coriolis_matrix(q, v) @ v + robot.potential_gradient(q)
-        worst["bias"] = max(worst["bias"],
-                            np.abs(plant.bias_forces(q, v) - b).max() / np.abs(b).max())
+        worst["bias"] = max(
+            worst["bias"], np.abs(plant.bias_forces(q, v) - b).max() / np.abs(b).max()
+        )
         a = robot.forward_dynamics(q, v, tau)
-        worst["qdd"] = max(worst["qdd"], np.abs(plant.forward_dynamics(q, v, tau) - a).max()
-                           / np.abs(a).max())
+        worst["qdd"] = max(
+            worst["qdd"], np.abs(plant.forward_dynamics(q, v, tau) - a).max() / np.abs(a).max()
+        )
     return worst
 
 
@@ -156,19 +158,21 @@ def test_gravity_comes_from_the_robot():
     plant = MujocoPlant(moon)
     np.testing.assert_array_equal(plant.model.opt.gravity, [0.0, 0.0, -1.62])
     q = np.array([0.4, 0.1])
-    np.testing.assert_allclose(plant.bias_forces(q, np.zeros(2)), moon.potential_gradient(q),
-                               rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(
+        plant.bias_forces(q, np.zeros(2)), moon.potential_gradient(q), rtol=1e-13, atol=1e-15
+    )
 
 
 def test_springs_come_from_the_robot():
     robot = pp.load_model("two_mass_spring")
     plant = MujocoPlant(robot)
-    (name, spring), = robot.springs.items()
+    ((name, spring),) = robot.springs.items()
     jid = plant.model.joint(name).id
     assert plant.model.jnt_stiffness[jid] == spring.stiffness
     q = np.array([0.3, -0.2])
-    np.testing.assert_allclose(plant.bias_forces(q, np.zeros(2)), robot.potential_gradient(q),
-                               rtol=1e-14, atol=1e-15)
+    np.testing.assert_allclose(
+        plant.bias_forces(q, np.zeros(2)), robot.potential_gradient(q), rtol=1e-14, atol=1e-15
+    )
 
 
 def test_what_is_turned_off(cart_plant):
@@ -212,11 +216,18 @@ def test_an_example_robot_data_urdf_with_meshes_and_damping():
     worst = _residuals(robot, damped, samples=16)
     assert worst["M"] <= 1e-13 and worst["bias"] <= TOL_BIAS, worst
     q, v, tau = np.array([0.4, -1.1]), np.array([1.5, -0.7]), np.array([0.3])
-    lhs = (robot.mass_matrix(q) @ damped.forward_dynamics(q, v, tau)
-           + robot.coriolis_matrix(q, v) @ v + robot.potential_gradient(q))
+    lhs = (
+        robot.mass_matrix(q) @ damped.forward_dynamics(q, v, tau)
+        + robot.coriolis_matrix(q, v) @ v
+        + robot.potential_gradient(q)
+    )
     np.testing.assert_allclose(lhs, np.array([0.0, tau[0]]) - 0.05 * v, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(undamped.forward_dynamics(q, v, tau),
-                               robot.forward_dynamics(q, v, tau), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(
+        undamped.forward_dynamics(q, v, tau),
+        robot.forward_dynamics(q, v, tau),
+        rtol=1e-12,
+        atol=1e-12,
+    )
 
 
 # ---------------------------------------------------------------------------- the motion
@@ -293,8 +304,9 @@ def test_relative_and_package_meshes_are_resolved(tmp_path):
     share = tmp_path / "share" / "my_robot" / "meshes"
     share.mkdir(parents=True)
     (share / "cart.obj").write_text(_OBJ)
-    robot = pp.Robot.from_urdf(_with_mesh("package://my_robot/meshes/cart.obj"),
-                               package_dirs=[str(tmp_path / "share")])
+    robot = pp.Robot.from_urdf(
+        _with_mesh("package://my_robot/meshes/cart.obj"), package_dirs=[str(tmp_path / "share")]
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("error", MeshWarning)
         assert MujocoPlant(robot).model.nmesh == 1
@@ -377,21 +389,29 @@ def test_simulate_mujoco_holds_the_torque_law_of_each_tick(cart):
     assert tr.coordinate_names == cart.coordinate_names
     np.testing.assert_allclose(tr.t, T * np.arange(51), rtol=0, atol=1e-15)
     for k in range(50):
-        np.testing.assert_allclose(tr.tau[k], c.torque(tr.q[k], tr.v[k], tr.z1[k]),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            tr.tau[k], c.torque(tr.q[k], tr.v[k], tr.z1[k]), rtol=1e-12, atol=1e-12
+        )
         if k + 1 < 50:
             yk, yk1 = c.y_d(tr.q[k], tr.v[k]), c.y_d(tr.q[k + 1], tr.v[k + 1])
-            np.testing.assert_allclose(tr.z1[k + 1], tr.z1[k] + 0.5 * T * (yk + yk1),
-                                       rtol=1e-12, atol=1e-14, err_msg=f"tick {k + 1}")
-        np.testing.assert_allclose(tr.qdd[k], cart.forward_dynamics(tr.q[k], tr.v[k], tr.tau[k]),
-                                   rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(
+                tr.z1[k + 1],
+                tr.z1[k] + 0.5 * T * (yk + yk1),
+                rtol=1e-12,
+                atol=1e-14,
+                err_msg=f"tick {k + 1}",
+            )
+        np.testing.assert_allclose(
+            tr.qdd[k], cart.forward_dynamics(tr.q[k], tr.v[k], tr.tau[k]), rtol=1e-9, atol=1e-9
+        )
     # t_final is not a tick: the last tick's torque and integrator are held to it
     np.testing.assert_array_equal(tr.tau[-1], tr.tau[-2])
     np.testing.assert_array_equal(tr.z1[-1], tr.z1[-2])
     mj = MujocoPlant(cart, timestep=T / 4)  # qdd is MuJoCo's own acceleration
     for k in (0, 17, 50):
-        np.testing.assert_allclose(tr.qdd[k], mj.forward_dynamics(tr.q[k], tr.v[k], tr.tau[k]),
-                                   rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(
+            tr.qdd[k], mj.forward_dynamics(tr.q[k], tr.v[k], tr.tau[k]), rtol=1e-13, atol=1e-13
+        )
     np.testing.assert_allclose(tr.y_d[3], c.y_d(tr.q[3], tr.v[3]), rtol=1e-14)
     assert tr.H_d[5] == pytest.approx(c.lyapunov(tr.q[5], tr.v[5]), rel=1e-14)
     assert tr.nfev == 4 * 4 * 50  # RK4: 4 evaluations per physics step
@@ -412,13 +432,15 @@ def _compare(c, q0, t_final, T=1e-3, substeps=(1,), n_out=51, ref_steps=1, **kw)
     The reference is the Pinocchio engine's sampled-data run, whose fixed-step RK4 takes
     ``ref_steps`` steps a tick (max_step = T / ref_steps).
     """
-    ref = pp.simulate(c, q0, t_final=t_final, n_out=n_out, control_period=T,
-                      max_step=T / ref_steps, **kw)
+    ref = pp.simulate(
+        c, q0, t_final=t_final, n_out=n_out, control_period=T, max_step=T / ref_steps, **kw
+    )
     assert ref.success, ref.message
     diffs = []
     for sub in substeps:
-        tr = simulate_mujoco(c, q0, t_final=t_final, control_period=T, substeps=sub,
-                             n_out=n_out, **kw)
+        tr = simulate_mujoco(
+            c, q0, t_final=t_final, control_period=T, substeps=sub, n_out=n_out, **kw
+        )
         assert tr.success, tr.message
         np.testing.assert_allclose(tr.t, ref.t, rtol=0, atol=1e-12)
         diffs.append(max(np.abs(tr.q - ref.q).max(), np.abs(tr.v - ref.v).max()))
@@ -462,8 +484,9 @@ def test_other_forms_of_the_law_as_the_pinocchio_engine(case):
         c, q0, kw = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2)), Q0_CART, {"form": "static"}
     else:
         robot = pp.load_model("overhead_crane")
-        c = pp.PIDPBC(robot, CRANE_GAINS, np.zeros(4), derivative="filtered",
-                      derivative_filter=(30.0, 30.0))
+        c = pp.PIDPBC(
+            robot, CRANE_GAINS, np.zeros(4), derivative="filtered", derivative_filter=(30.0, 30.0)
+        )
         q0, kw = Q0_CRANE, {}
     ref, diffs = _compare(c, q0, 1.0, n_out=11, **kw)
     assert diffs[0] <= TOL_SAME_RK4, (case, diffs)
@@ -475,8 +498,13 @@ def test_setpoints_noise_saturation_and_disturbance_as_the_pinocchio_engine(cart
     two samples at the change), seeded measurement noise per tick, saturated torque and a
     constant matched disturbance give the same run to MuJoCo's RK4 error."""
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
-    kw = {"setpoints": [(0.5, [-0.1])], "measurement_noise": (1e-4, 1e-3), "seed": 3,
-          "torque_limits": [6.0], "disturbance": [0.2]}
+    kw = {
+        "setpoints": [(0.5, [-0.1])],
+        "measurement_noise": (1e-4, 1e-3),
+        "seed": 3,
+        "torque_limits": [6.0],
+        "disturbance": [0.2],
+    }
     ref, diffs = _compare(c, Q0_CART, 1.0, n_out=21, **kw)
     assert diffs[0] <= TOL_SAME_RK4, diffs
     assert ref.setpoint_times == (0.5,) and np.count_nonzero(ref.t == 0.5) == 2
@@ -487,8 +515,16 @@ def test_time_varying_disturbance_is_held_per_physics_step(cart):
     """d(t) held over each physics step h at its midpoint value: a second-order error, about
     4x smaller when h halves (MuJoCo's applied force is constant within a step)."""
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
-    _, diffs = _compare(c, Q0_CART, 0.5, T=2e-3, substeps=(1, 2), n_out=11, ref_steps=16,
-                        disturbance=lambda t: np.array([0.5 * math.sin(20.0 * t)]))
+    _, diffs = _compare(
+        c,
+        Q0_CART,
+        0.5,
+        T=2e-3,
+        substeps=(1, 2),
+        n_out=11,
+        ref_steps=16,
+        disturbance=lambda t: np.array([0.5 * math.sin(20.0 * t)]),
+    )
     assert diffs[0] <= 5e-5, diffs  # measured 1.8e-5 at h = 2 ms
     assert 0.15 <= diffs[1] / diffs[0] <= 0.35, diffs
 
@@ -512,15 +548,14 @@ def test_a_user_controller_runs_on_mujoco():
     law at each tick and the cart goes to q_a*."""
     robot = pp.load_model("cart_pole")
     pd = PD(robot, kp=20.0, kd=10.0, q_star=[0.0, 0.3])
-    tr = simulate_mujoco(pd, np.array([math.pi, 0.0]), t_final=8.0, control_period=2e-3,
-                         n_out=81)
+    tr = simulate_mujoco(pd, np.array([math.pi, 0.0]), t_final=8.0, control_period=2e-3, n_out=81)
     assert tr.success, tr.message
     # the undamped pendulum keeps swinging and shaking the cart about its set point
     assert abs(tr.q[tr.t >= 6.0, 1].mean() - 0.3) <= 1e-2, tr.q[-1]
     ticks = slice(0, -1)  # the last sample, t_final, holds the last tick's torque
-    np.testing.assert_allclose(tr.tau[ticks, 0],
-                               -20.0 * (tr.q[ticks, 1] - 0.3) - 10.0 * tr.v[ticks, 1],
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        tr.tau[ticks, 0], -20.0 * (tr.q[ticks, 1] - 0.3) - 10.0 * tr.v[ticks, 1], rtol=0, atol=1e-12
+    )
     assert tr.H_d is None  # not a PID-PBC: no diagnostics
 
 
@@ -533,8 +568,9 @@ def test_stops_are_reported():
     assert "PD undefined" in tr.message and tr.t_end < 5.0
     assert abs(tr.q[-1, 1]) > 0.5
 
-    runaway = simulate_mujoco(PD(robot, kp=-50.0, kd=0.0), q0, t_final=5.0, n_out=11,
-                              max_state_norm=10.0)
+    runaway = simulate_mujoco(
+        PD(robot, kp=-50.0, kd=0.0), q0, t_final=5.0, n_out=11, max_state_norm=10.0
+    )
     assert runaway.status == "diverged", runaway.message
     assert "max(|q|, |v|) reached 10" in runaway.message
 

@@ -138,8 +138,9 @@ def _mime_count(nb: Any, mime: str) -> int:
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_executes_without_errors_or_warnings(executed, name):
     nb, out = executed(name)
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
-              if o.output_type == "error"]
+    errors = [
+        o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
+    ]
     assert not errors, f"{name}: {errors}"
     stderr = _streams(nb, "stderr")
     assert "Warning" not in stderr and "Traceback" not in stderr, f"{name}: {stderr}"
@@ -158,8 +159,13 @@ def test_quickstart_results(executed):
     assert s["wheel_final_error"] < TOL_PAPER_FINAL
     assert {"trajectory.png", "cart_pendulum_incline.html"} <= set(s["files"])
     # the report renders as a table, and the animation is shown without a server
-    html = [o["data"]["text/html"] for c in nb.cells if c.cell_type == "code" for o in c.outputs
-            if "text/html" in o.get("data", {})]
+    html = [
+        o["data"]["text/html"]
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if "text/html" in o.get("data", {})
+    ]
     assert any("<table>" in h and "A6" in h for h in html)
     assert any("<iframe srcdoc=" in h for h in html)
     page = (out / "cart_pendulum_incline.html").read_text(encoding="utf-8")

@@ -85,8 +85,10 @@ def test_loading_a_bundled_model_and_building_a_controller_stays_light():
     ],
 )
 def test_simulate_is_the_function_whichever_import_comes_first(first):
-    code = (f"{first}\nimport pidpbc_pin as pp\n"
-            "print(type(pp.simulate).__name__, pp.simulate.__name__, pp.Trajectory.__name__)")
+    code = (
+        f"{first}\nimport pidpbc_pin as pp\n"
+        "print(type(pp.simulate).__name__, pp.simulate.__name__, pp.Trajectory.__name__)"
+    )
     assert _fresh(code) == "function simulate Trajectory"
 
 
@@ -103,8 +105,9 @@ def test_lazy_module_imports_on_first_attribute_and_names_what_failed():
         "1 True <LazyModule 'wave' (imported)>",
     ]
     missing = LazyModule("pidpbc_pin_no_such_module", hint="pip install it")
-    with pytest.raises(ImportError, match="pidpbc_pin_no_such_module could not be imported.*"
-                       "pip install it"):
+    with pytest.raises(
+        ImportError, match="pidpbc_pin_no_such_module could not be imported.*pip install it"
+    ):
         missing.anything  # noqa: B018
     with pytest.raises(AttributeError, match="read-only"):
         missing.x = 1
@@ -158,8 +161,9 @@ def test_without_a_writable_cache_the_kernel_is_compiled_anyway_with_a_warning()
     )
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env["NUMBA_CACHE_LOCATOR_CLASSES"] = "UserProvidedCacheLocator"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                         check=False)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=False
+    )
     assert out.returncode == 0, out.stderr
     warned, result = out.stdout.strip().splitlines()
     assert warned == "1 True"
@@ -176,7 +180,8 @@ def test_without_numba_the_numpy_path_serves_with_a_warning():
     code = (
         "import sys, warnings\nsys.modules['numba'] = None\n"  # makes `import numba` fail
         "warnings.simplefilter('error')\n"
-        "try:\n" + "".join(f"    {line}\n" for line in _FIRST_TORQUE.splitlines())
+        "try:\n"
+        + "".join(f"    {line}\n" for line in _FIRST_TORQUE.splitlines())
         + "except RuntimeWarning as w:\n    print('warned:', 'NumPy path' in str(w))\n"
         "warnings.simplefilter('ignore')\n"
         + _FIRST_TORQUE

@@ -55,8 +55,9 @@ def _sec62(robot, gains=PAPER_GAINS, cancel=True, **kw):
 @pytest.fixture(scope="module")
 def runs(robot):
     """The Sec. 6.2 scenario in both variants, with the dissipation integrated."""
-    return {cancel: _sec62(robot, cancel=cancel, record_dissipation=True)
-            for cancel in (True, False)}
+    return {
+        cancel: _sec62(robot, cancel=cancel, record_dissipation=True) for cancel in (True, False)
+    }
 
 
 # ---------------------------------------------------------------------------- Sec. 6.2
@@ -101,15 +102,21 @@ def test_sec62_records_the_signals_of_figs_3_to_11(runs):
     m, M = p.pendulum_mass, p.cart_mass
     ke, ka, ku, KD = (getattr(PAPER_GAINS, k) for k in ("ke", "ka", "ku", "KD"))
     d = tr.q[:, 0] - p.incline
-    K_closed = (ku * KD * m * np.cos(d) ** 2 / ((M + m) * (M + m * np.sin(d) ** 2))
-                + ke + ka * KD / (M + m))
+    K_closed = (
+        ku * KD * m * np.cos(d) ** 2 / ((M + m) * (M + m * np.sin(d) ** 2)) + ke + ka * KD / (M + m)
+    )
     np.testing.assert_allclose(tr.K[:, 0, 0], K_closed, rtol=1e-10)
 
 
 SWEEPS = [
-    ("ka", 40.0), ("ka", 60.0),
-    ("ku", -400.0), ("ku", -450.0), ("ku", -550.0),
-    ("ke", 4.0), ("ke", 6.0), ("ke", 8.0),
+    ("ka", 40.0),
+    ("ka", 60.0),
+    ("ku", -400.0),
+    ("ku", -450.0),
+    ("ku", -550.0),
+    ("ke", 4.0),
+    ("ke", 6.0),
+    ("ke", 8.0),
 ]
 
 
@@ -173,16 +180,20 @@ def test_det_M_d_is_a_positive_multiple_of_det_K(name):
     lose definiteness only where K(q_u) is singular, so on a connected domain where A5
     holds, A7's M_d > 0 is decided at one configuration."""
     robot = pp.load_model(name)
-    gains = PAPER_GAINS if name == "cart_pendulum_incline" else pp.Gains(
-        ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
+    gains = (
+        PAPER_GAINS
+        if name == "cart_pendulum_incline"
+        else pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
+    )
     c = pp.PIDPBC(robot, gains, np.zeros(robot.n))
     g, s, m = gains, robot.s, robot.m
     lo, hi = robot.default_domain()
     for q in np.random.default_rng(7).uniform(lo, hi, size=(32, robot.n)):
         m_uu, m_au, m_aa = robot.mass_blocks(q)
         mus = m_uu - m_au.T @ np.linalg.solve(m_aa, m_au)
-        expected = ((g.ke * g.ku) ** s * g.ka**m * np.linalg.det(mus) * np.linalg.det(m_aa)
-                    * c.det_gain(q))
+        expected = (
+            (g.ke * g.ku) ** s * g.ka**m * np.linalg.det(mus) * np.linalg.det(m_aa) * c.det_gain(q)
+        )
         got = np.linalg.det(c.desired_inertia(q))
         assert abs(got - expected) <= 1e-9 * abs(expected), (name, q, got, expected)
 
@@ -244,8 +255,13 @@ def test_approximate_differentiator_is_not_adequate_for_the_pendulum(robot, band
     mode of the filter in eq. appdif, e' = -(a (K - k_e) / k_e + b) e, is unstable for every
     a = b: the filtered PID diverges, the sooner the wider its bandwidth (within some 20
     e-folding times 1/rate of that mode, about 4/a s)."""
-    c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2), derivative="filtered",
-                  derivative_filter=(bandwidth, bandwidth))
+    c = pp.PIDPBC(
+        robot,
+        PAPER_GAINS,
+        np.zeros(2),
+        derivative="filtered",
+        derivative_filter=(bandwidth, bandwidth),
+    )
     K0 = c.nonlinear_gain(Q0)[0, 0]
     rate = -(bandwidth * (K0 - PAPER_GAINS.ke) / PAPER_GAINS.ke + bandwidth)
     assert rate > 0

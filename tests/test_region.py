@@ -62,8 +62,9 @@ def test_vectorised_conditions_equal_the_controllers(which, request):
     bank = _Bank(robot, qs)
     det = bank.gain_det(g.ke, g.ka, g.ku, ctrl.KD)
     ratio = bank.inertia_ratio(g.ke, g.ka, g.ku, ctrl.KD)
-    Vd = bank.potential(g.ke, g.ka, g.ku, ctrl.KI, ctrl.q_star[robot.s:],
-                        ctrl.coupling_potential_star)
+    Vd = bank.potential(
+        g.ke, g.ka, g.ku, ctrl.KI, ctrl.q_star[robot.s :], ctrl.coupling_potential_star
+    )
     for k, q in enumerate(qs):
         assert abs(det[k] - ctrl.det_gain(q)) <= TOL_BANK * abs(ctrl.det_gain(q)), (which, q)
         w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
@@ -105,8 +106,9 @@ def test_level_is_the_smallest_failing_value_and_binds_where_it_says(paper, pape
 def test_a_small_domain_binds_at_its_boundary(paper):
     """Inside |pendulum| <= 0.1 A5 and A7 hold: the boundary binds, at a point on it, and
     the level is the smallest V_d found on the faces (checked on a fine grid of them)."""
-    roa = pp.region_of_attraction(paper, domain={"pendulum": (-0.1, 0.1), "cart": (-0.2, 0.2)},
-                                  samples=256, seed=1)
+    roa = pp.region_of_attraction(
+        paper, domain={"pendulum": (-0.1, 0.1), "cart": (-0.2, 0.2)}, samples=256, seed=1
+    )
     assert roa.binding == "domain", str(roa)
     lo, hi = roa.domain
     qb = roa.binding_q
@@ -147,8 +149,10 @@ def test_seeded_and_deterministic(paper):
 
 
 # ---------------------------------------------------------------------------- the certificate
-@pytest.mark.parametrize(("which", "region", "t_final"), [
-    ("paper", "paper_region", 20.0), ("crane_ctrl", "crane_region", 40.0)])
+@pytest.mark.parametrize(
+    ("which", "region", "t_final"),
+    [("paper", "paper_region", 20.0), ("crane_ctrl", "crane_region", 40.0)],
+)
 def test_certificate_does_not_lie(which, region, t_final, request):
     """Seeded initial states drawn inside the certified region (velocities included) all
     converge to q* under pp.simulate; H_d never exceeds the level on the way and det K keeps
@@ -175,8 +179,7 @@ def test_paper_initial_state_is_outside_the_whole_circle_certificate(paper, pape
 
 def test_empty_when_A7_fails_at_the_equilibrium(incline):
     """k_e k_u > 0 on the upright pendulum: V_d has a saddle at q*, nothing is certified."""
-    ctrl = pp.PIDPBC(incline, pp.Gains(ke=1.0, ka=1.0, ku=2.0, KP=1.0, KI=1.0, KD=0.1),
-                     np.zeros(2))
+    ctrl = pp.PIDPBC(incline, pp.Gains(ke=1.0, ka=1.0, ku=2.0, KP=1.0, KI=1.0, KD=0.1), np.zeros(2))
     roa = pp.region_of_attraction(ctrl, samples=64)
     assert roa.empty and roa.binding == "equilibrium"
     assert not roa.contains(np.zeros(2))
@@ -226,8 +229,15 @@ def test_lqr_certificate_does_not_lie(lqr, incline):
 
     Q0, V0 = roa.sample(5, seed=9)
     for q0, v0 in zip(Q0, V0, strict=True):
-        sol = solve_ivp(rhs, (0.0, 30.0), np.concatenate([q0, v0]), method="DOP853",
-                        rtol=1e-9, atol=1e-11, t_eval=np.linspace(0.0, 30.0, 121))
+        sol = solve_ivp(
+            rhs,
+            (0.0, 30.0),
+            np.concatenate([q0, v0]),
+            method="DOP853",
+            rtol=1e-9,
+            atol=1e-11,
+            t_eval=np.linspace(0.0, 30.0, 121),
+        )
         assert sol.success
         V = np.array([lqr.lyapunov(x[:n], x[n:]) for x in sol.y.T])
         assert np.all(np.diff(V) <= 1e-12 * V[0]), q0

@@ -29,9 +29,11 @@ def _permuted_spring_robot():
     """The inclined cart-pendulum (the actuated cart is the pendulum's parent, so q's order
     is not Pinocchio's) with springs on both joints: every permutation and spring branch."""
     base = pp.load_model("cart_pendulum_incline")
-    return pp.Robot.from_model(base.model, list(base.actuated_joints),
-                               springs={c: (2.0 + i, 0.1 * i)
-                                        for i, c in enumerate(base.coordinate_names)})
+    return pp.Robot.from_model(
+        base.model,
+        list(base.actuated_joints),
+        springs={c: (2.0 + i, 0.1 * i) for i, c in enumerate(base.coordinate_names)},
+    )
 
 
 @pytest.fixture(scope="module")
@@ -55,10 +57,12 @@ def test_terms_equal_the_checked_methods(make):
         assert isinstance(t, DynamicTerms)
         np.testing.assert_allclose(t.M, robot.mass_matrix(q), rtol=ROUNDING, atol=0)
         np.testing.assert_allclose(t.C, robot.coriolis_matrix(q, v), rtol=ROUNDING, atol=0)
-        np.testing.assert_allclose(t.grad_V, robot.potential_gradient(q), rtol=ROUNDING,
-                                   atol=ROUNDING)
-        np.testing.assert_allclose(t.coupling, robot.coupling_matrix(q), rtol=ROUNDING,
-                                   atol=ROUNDING)
+        np.testing.assert_allclose(
+            t.grad_V, robot.potential_gradient(q), rtol=ROUNDING, atol=ROUNDING
+        )
+        np.testing.assert_allclose(
+            t.coupling, robot.coupling_matrix(q), rtol=ROUNDING, atol=ROUNDING
+        )
 
 
 def test_pinocchio_terms_are_pinocchios_order_and_map_back():
@@ -83,7 +87,7 @@ def test_generalized_forward_dynamics_matches_forward_dynamics():
     robot = _permuted_spring_robot()
     q, v, tau = np.array([0.2, 0.5]), np.array([-0.3, 0.8]), np.array([0.7])
     force = np.zeros(robot.n)
-    force[robot.s:] = tau
+    force[robot.s :] = tau
     qdd = robot.generalized_forward_dynamics(q, v, force)
     np.testing.assert_allclose(qdd, robot.forward_dynamics(q, v, tau), rtol=ROUNDING)
     # M qdd + C v + grad V = G tau, from the checked methods
@@ -115,8 +119,11 @@ def test_joint_ids_and_position_limits(crane):
 def test_check_vector_fast_path_and_errors(incline):
     x = np.array([0.1, 0.2])
     assert incline.check_vector(x) is x  # no copy on the hot path
-    with pytest.raises(pp.ConfigurationError, match=r"v must be 2 finite numbers in the order "
-                       r"\('pendulum', 'cart'\), got str '0 0'"):
+    with pytest.raises(
+        pp.ConfigurationError,
+        match=r"v must be 2 finite numbers in the order "
+        r"\('pendulum', 'cart'\), got str '0 0'",
+    ):
         incline.check_vector("0 0", "v")
     with pytest.raises(pp.ConfigurationError, match=r"q has non-finite entries .* at cart"):
         incline.check_vector([0.0, np.inf])
@@ -136,8 +143,9 @@ def test_the_callers_model_is_never_mutated(incline):
     np.testing.assert_array_equal(model.gravity.linear, before)
     # the lower gravity is in the dynamics: grad V scales with |g|
     q = np.array([0.4, 0.1])
-    np.testing.assert_allclose(moon.potential_gradient(q),
-                               incline.potential_gradient(q) * 1.62 / 9.81, rtol=1e-12)
+    np.testing.assert_allclose(
+        moon.potential_gradient(q), incline.potential_gradient(q) * 1.62 / 9.81, rtol=1e-12
+    )
 
 
 def test_springs_are_read_only_after_construction():
@@ -149,8 +157,9 @@ def test_springs_are_read_only_after_construction():
         robot.springs[name].stiffness = 99.0
     with pytest.raises(ValueError, match="read-only"):
         robot.spring_stiffness[0] = 99.0
-    assert dict(robot.springs) == {c: pp.Spring(2.0 + i, 0.1 * i)
-                                   for i, c in enumerate(robot.coordinate_names)}
+    assert dict(robot.springs) == {
+        c: pp.Spring(2.0 + i, 0.1 * i) for i, c in enumerate(robot.coordinate_names)
+    }
 
 
 def test_joint_kinds_come_from_pinocchios_joint_types():
@@ -160,8 +169,9 @@ def test_joint_kinds_come_from_pinocchios_joint_types():
     model.appendBodyToJoint(j1, inertia, pin.SE3.Identity())
     j2 = model.addJoint(j1, pin.JointModelRUBY(), pin.SE3.Identity(), "spin")
     model.appendBodyToJoint(j2, inertia, pin.SE3.Identity())
-    j3 = model.addJoint(j2, pin.JointModelRevoluteUnaligned(np.array([0.0, 0.6, 0.8])),
-                        pin.SE3.Identity(), "tilt")
+    j3 = model.addJoint(
+        j2, pin.JointModelRevoluteUnaligned(np.array([0.0, 0.6, 0.8])), pin.SE3.Identity(), "tilt"
+    )
     model.appendBodyToJoint(j3, inertia, pin.SE3.Identity())
     robot = pp.Robot.from_model(model, ["slide"])
     kinds = dict(zip(robot.coordinate_names, robot.joint_kinds, strict=True))
@@ -231,12 +241,15 @@ def test_gain_report_raises_for_a_failed_condition(incline):
         rep.raise_if_not_stable()
 
 
-@pytest.mark.parametrize("field, value, match", [
-    ("results", ("A1",), r"results=...\) must be a tuple of AssumptionResult"),
-    ("samples", 2.5, r"samples=...\) must be an integer"),
-    ("domain", None, r"domain=...\) must be a pair"),
-    ("coordinate_names", "pendulum", r"coordinate_names=...\) must be a tuple"),
-])
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("results", ("A1",), r"results=...\) must be a tuple of AssumptionResult"),
+        ("samples", 2.5, r"samples=...\) must be an integer"),
+        ("domain", None, r"domain=...\) must be a pair"),
+        ("coordinate_names", "pendulum", r"coordinate_names=...\) must be a tuple"),
+    ],
+)
 def test_reports_refuse_garbage_fields(incline, field, value, match):
     rep = pp.check_assumptions(incline, samples=4)
     kwargs = {f.name: getattr(rep, f.name) for f in dataclasses.fields(rep)}
@@ -251,17 +264,22 @@ def test_one_sample_cap_and_one_message(incline):
     ctrl = pp.PIDPBC(incline, GAINS, [0.0, 0.0])
     too_many = validation.MAX_SAMPLES + 1
     msg = rf"samples = {too_many} exceeds the limit MAX_SAMPLES = {validation.MAX_SAMPLES}"
-    for call in (lambda: pp.check_assumptions(incline, samples=too_many),
-                 lambda: ctrl.check_gains(samples=too_many),
-                 lambda: pp.region_of_attraction(ctrl, samples=too_many)):
+    for call in (
+        lambda: pp.check_assumptions(incline, samples=too_many),
+        lambda: ctrl.check_gains(samples=too_many),
+        lambda: pp.region_of_attraction(ctrl, samples=too_many),
+    ):
         with pytest.raises(pp.ConfigurationError, match=msg):
             call()
 
 
 @pytest.mark.parametrize("bad", [10**400, "1e-3", True, 1.0, 0.0])
 def test_tolerances_share_one_check(incline, bad):
-    with pytest.raises(pp.ConfigurationError, match=r"assumption_tol must be a relative "
-                       r"tolerance, a number in \(0, 1\)"):
+    with pytest.raises(
+        pp.ConfigurationError,
+        match=r"assumption_tol must be a relative "
+        r"tolerance, a number in \(0, 1\)",
+    ):
         pp.PIDPBC(incline, GAINS, [0.0, 0.0], assumption_tol=bad)
     with pytest.raises(pp.ConfigurationError, match=r"tolerance must be a relative tolerance"):
         pp.check_assumptions(incline, samples=4, tolerance=bad)

@@ -90,8 +90,7 @@ def test_setpoint_change_applies_the_jump_in_the_run(ctrl, run_change):
 
 
 def test_integrator_and_static_forms_give_the_same_trajectory(ctrl, run_change):
-    static = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], n_out=61,
-                         form="static")
+    static = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], n_out=61, form="static")
     assert static.success and static.form == "static"
     np.testing.assert_array_equal(static.t, run_change.t)
     err = np.abs(static.q - run_change.q).max()
@@ -127,8 +126,9 @@ def test_sampled_data_converges_to_the_continuous_loop(ctrl):
     ref = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], t_eval=t_eval)
     errs = []
     for T in (4e-3, 2e-3, 1e-3):
-        tr = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], t_eval=t_eval,
-                         control_period=T)
+        tr = pp.simulate(
+            ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], t_eval=t_eval, control_period=T
+        )
         assert tr.success, tr.message
         assert tr.control_period == T
         np.testing.assert_array_equal(tr.t, ref.t)
@@ -148,8 +148,9 @@ def test_sampled_data_converges_for_static_form_and_filter(robot, case):
         q0, t_final, kw = Q0, 1.5, {"form": "static"}
     else:
         crane = pp.load_model("overhead_crane")
-        c = pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4), derivative="filtered",
-                      derivative_filter=(30.0, 30.0))
+        c = pp.PIDPBC(
+            crane, CRANE_GAINS, np.zeros(4), derivative="filtered", derivative_filter=(30.0, 30.0)
+        )
         q0, t_final, kw = np.array([0.3, -0.2, -0.5, 0.4]), 2.0, {}
     t_eval = np.linspace(0.0, t_final, 16)
     ref = pp.simulate(c, q0, t_final=t_final, t_eval=t_eval, **kw)
@@ -326,9 +327,19 @@ def _synthetic(t, q, v=None, qdd=None, q_star=None, m=1):
     N, n = q.shape
     z = np.zeros((N, m))
     return Trajectory(
-        t=t, q=q, v=np.zeros_like(q) if v is None else v,
-        qdd=np.zeros_like(q) if qdd is None else qdd, tau=z, u=z, z1=z, z2=None, y_d=z,
-        K=np.ones((N, m, m)), det_K=np.ones(N), H_d=np.zeros(N), U=np.zeros(N),
+        t=t,
+        q=q,
+        v=np.zeros_like(q) if v is None else v,
+        qdd=np.zeros_like(q) if qdd is None else qdd,
+        tau=z,
+        u=z,
+        z1=z,
+        z2=None,
+        y_d=z,
+        K=np.ones((N, m, m)),
+        det_K=np.ones(N),
+        H_d=np.zeros(N),
+        U=np.zeros(N),
         q_star=np.zeros((N, n)) if q_star is None else q_star,
         coordinate_names=tuple(f"c{i}" for i in range(n)),
     )
@@ -429,8 +440,17 @@ def test_npz_round_trip(tmp_path, run_change):
             assert b is None, name
         else:
             np.testing.assert_array_equal(a, b, err_msg=name)
-    for name in ("status", "message", "coordinate_names", "robot_name", "setpoint_times",
-                 "control_period", "form", "nfev", "wall_time"):
+    for name in (
+        "status",
+        "message",
+        "coordinate_names",
+        "robot_name",
+        "setpoint_times",
+        "control_period",
+        "form",
+        "nfev",
+        "wall_time",
+    ):
         assert getattr(back, name) == getattr(run_change, name), name
     assert back.controller is None
     assert back.settling_time() == run_change.settling_time()
@@ -443,8 +463,19 @@ def test_csv_has_named_columns_and_exact_values(tmp_path, run_change):
         rows = list(csv.reader(f))
     header, data = rows[0], np.array(rows[1:], dtype=float)
     assert header[:3] == ["t", "q[pendulum]", "q[cart]"]
-    for col in ("v[cart]", "tau[cart]", "u[cart]", "z1[cart]", "y_d[cart]", "K[0,0]",
-                "det_K", "H_d", "U", "q_star[cart]", "qdd[pendulum]"):
+    for col in (
+        "v[cart]",
+        "tau[cart]",
+        "u[cart]",
+        "z1[cart]",
+        "y_d[cart]",
+        "K[0,0]",
+        "det_K",
+        "H_d",
+        "U",
+        "q_star[cart]",
+        "qdd[pendulum]",
+    ):
         assert col in header, col
     assert data.shape == (len(run_change), len(header))
     np.testing.assert_array_equal(data[:, 0], run_change.t)
@@ -488,12 +519,12 @@ def test_filtered_derivative_approaches_the_exact_law():
     crane = pp.load_model("overhead_crane")
     q0 = np.array([0.3, -0.2, -0.5, 0.4])
     t_eval = np.linspace(0.0, 5.0, 51)
-    exact = pp.simulate(pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), q0, t_final=5.0,
-                        t_eval=t_eval)
+    exact = pp.simulate(pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), q0, t_final=5.0, t_eval=t_eval)
     errs = []
     for a in (30.0, 100.0, 300.0):
-        c = pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4), derivative="filtered",
-                      derivative_filter=(a, a))
+        c = pp.PIDPBC(
+            crane, CRANE_GAINS, np.zeros(4), derivative="filtered", derivative_filter=(a, a)
+        )
         tr = pp.simulate(c, q0, t_final=5.0, t_eval=t_eval)
         assert tr.success, tr.message
         assert tr.z2 is not None and tr.z2.shape == (len(tr), 2)

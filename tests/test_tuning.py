@@ -36,8 +36,15 @@ def incline():
 @pytest.fixture(scope="module")
 def sec62(incline):
     """Tuned on the operating domain of Sec. 6.2 with a budget that finds the optimum."""
-    return pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, samples=128, maxiter=15,
-                         popsize=8, region_samples=512)
+    return pp.tune_gains(
+        incline,
+        np.zeros(2),
+        domain=SEC62_DOMAIN,
+        samples=128,
+        maxiter=15,
+        popsize=8,
+        region_samples=512,
+    )
 
 
 def _fd_decay(ctrl, h=1e-6):
@@ -77,8 +84,7 @@ def test_sec62_gains_are_normalised_and_equivalent_under_the_symmetries(incline)
     for _ in range(5):
         q, v = rng.uniform(-0.3, 0.3, 2), rng.uniform(-1, 1, 2)
         np.testing.assert_allclose(a.static_torque(q, v), b.static_torque(q, v), rtol=1e-10)
-    np.testing.assert_allclose(np.sort_complex(a.poles()), np.sort_complex(b.poles()),
-                               rtol=1e-9)
+    np.testing.assert_allclose(np.sort_complex(a.poles()), np.sort_complex(b.poles()), rtol=1e-9)
 
 
 def test_the_search_is_deterministic(incline):
@@ -131,12 +137,10 @@ def test_diagonal_gains():
 
 def test_region_objective_certifies_more_of_the_domain(incline):
     decay = pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, **QUICK)
-    region = pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, objective="region",
-                           **QUICK)
+    region = pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, objective="region", **QUICK)
     assert region.objective == "region" and region.report.lyapunov_stable
     assert 0.0 < region.value <= 1.0
-    assert region.region.fraction > decay.region.fraction, (str(region.region),
-                                                             str(decay.region))
+    assert region.region.fraction > decay.region.fraction, (str(region.region), str(decay.region))
 
 
 # ---------------------------------------------------------------------------- infeasible
@@ -160,8 +164,11 @@ def test_infeasible_domain_names_the_condition():
     """On the whole circle the upright cart-pole's coupling vanishes at +-90 deg, where
     K(q_u) or M_d must change sign: the error says which condition and where."""
     robot = pp.load_model("cart_pole")
-    with pytest.raises(pp.GainError, match=r"no gains meet A5 and A7.*(A5|A7).*at q = .*"
-                                           r"narrow the domain"):
+    with pytest.raises(
+        pp.GainError,
+        match=r"no gains meet A5 and A7.*(A5|A7).*at q = .*"
+        r"narrow the domain",
+    ):
         pp.tune_gains(robot, np.zeros(2), samples=64, maxiter=4, popsize=6)
 
 
@@ -178,14 +185,17 @@ def test_robot_outside_the_class_and_bad_equilibrium(incline):
         pp.tune_gains(incline, [0.3, 0.0], **QUICK)
 
 
-@pytest.mark.parametrize(("kwargs", "match"), [
-    ({"objective": "fast"}, "objective must be one of"),
-    ({"domain": {"pendulum": (0.1, 0.5)}}, "must contain q"),
-    ({"maxiter": 0}, "maxiter"),
-    ({"lemma1": "yes"}, "lemma1"),
-    ({"det_margin": 0.0}, "det_margin"),
-    ({"samples": -1}, "samples"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"objective": "fast"}, "objective must be one of"),
+        ({"domain": {"pendulum": (0.1, 0.5)}}, "must contain q"),
+        ({"maxiter": 0}, "maxiter"),
+        ({"lemma1": "yes"}, "lemma1"),
+        ({"det_margin": 0.0}, "det_margin"),
+        ({"samples": -1}, "samples"),
+    ],
+)
 def test_bad_arguments_are_named(incline, kwargs, match):
     with pytest.raises(pp.ConfigurationError, match=match):
         pp.tune_gains(incline, np.zeros(2), **kwargs)
@@ -202,8 +212,7 @@ def test_nominal_run_is_the_stated_run(sec62):
     q0 = ctrl.q_star + 0.1 * (hi - lo) / 2
     np.testing.assert_array_equal(sec62.nominal.q0, q0)
     tr = pp.simulate(ctrl, q0, t_final=10.0, n_out=401, rtol=1e-8, atol=1e-10)
-    np.testing.assert_allclose(sec62.nominal.peak_torque, np.abs(tr.tau).max(axis=0),
-                               rtol=1e-12)
+    np.testing.assert_allclose(sec62.nominal.peak_torque, np.abs(tr.tau).max(axis=0), rtol=1e-12)
     again = pp.nominal_run(ctrl, domain=SEC62_DOMAIN)
     np.testing.assert_array_equal(again.peak_torque, sec62.nominal.peak_torque)
 
@@ -220,28 +229,61 @@ def test_text_html_dict_and_gains_syntax(sec62):
 
 
 def test_cli_tune_then_simulate(tmp_path, capsys):
-    code = cli.main(["tune", "cart_pendulum_incline", "--q-star", "0", "0", "--domain",
-                     "pendulum=-0.3:0.9", "--samples", "64", "--maxiter", "6"])
+    code = cli.main(
+        [
+            "tune",
+            "cart_pendulum_incline",
+            "--q-star",
+            "0",
+            "0",
+            "--domain",
+            "pendulum=-0.3:0.9",
+            "--samples",
+            "64",
+            "--maxiter",
+            "6",
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0, out
     line = next(x for x in out.splitlines() if x.startswith("--gains "))
     gains = line.split(" ", 1)[1]
-    code = cli.main(["simulate", "cart_pendulum_incline", "--gains", gains, "--q-star", "0", "0",
-                     "--q0", "0.05", "0.1", "--t-final", "10", "--out", str(tmp_path),
-                     "--quiet"])
+    code = cli.main(
+        [
+            "simulate",
+            "cart_pendulum_incline",
+            "--gains",
+            gains,
+            "--q-star",
+            "0",
+            "0",
+            "--q0",
+            "0.05",
+            "0.1",
+            "--t-final",
+            "10",
+            "--out",
+            str(tmp_path),
+            "--quiet",
+        ]
+    )
     out = capsys.readouterr().out
     assert code == 0, out
     assert "status success" in out and (tmp_path / "cart_pendulum_incline.npz").exists()
 
 
 def test_cli_tune_errors(capsys):
-    assert cli.main(["tune", "cart_pole", "--q-star", "0", "0", "--samples", "32",
-                     "--maxiter", "2"]) == 1
+    assert (
+        cli.main(["tune", "cart_pole", "--q-star", "0", "0", "--samples", "32", "--maxiter", "2"])
+        == 1
+    )
     assert "no gains" in capsys.readouterr().err
     assert cli.main(["tune", "cart_pole", "--q-star", "0", "0", "--domain", "pole=x:1"]) == 2
     assert "LO and HI must be numbers" in capsys.readouterr().err
-    assert cli.main(["tune", "cart_pole", "--q-star", "0", "0", "--domain", "pole=-1:1",
-                     "pole=-2:2"]) == 2
+    assert (
+        cli.main(["tune", "cart_pole", "--q-star", "0", "0", "--domain", "pole=-1:1", "pole=-2:2"])
+        == 2
+    )
     assert "twice" in capsys.readouterr().err
 
 
@@ -249,8 +291,14 @@ def test_mixed_objective_trades_decay_for_peak_torque(incline):
     """{"torque": 1}: Nelder-Mead from the decay optimum lowers the nominal run's peak
     torque, keeping A5 and A7; the recorded value is -peak/peak_0."""
     decay = pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, **QUICK)
-    mixed = pp.tune_gains(incline, np.zeros(2), domain=SEC62_DOMAIN, objective={"torque": 1.0},
-                          mix_evaluations=12, **QUICK)
+    mixed = pp.tune_gains(
+        incline,
+        np.zeros(2),
+        domain=SEC62_DOMAIN,
+        objective={"torque": 1.0},
+        mix_evaluations=12,
+        **QUICK,
+    )
     assert mixed.objective == "mix(torque=1)" and mixed.report.lyapunov_stable
     peak, peak0 = mixed.nominal.peak_torque.max(), decay.nominal.peak_torque.max()
     assert peak < peak0

@@ -122,14 +122,18 @@ class ActuationTable:
                 rows.append((", ".join(c.actuated), "no", "-", c.message))
             else:
                 where = (
-                    "" if c.worst_q is None
+                    ""
+                    if c.worst_q is None
                     else " at q = " + np.array2string(c.worst_q, precision=3, separator=", ")
                 )
-                rows.append((
-                    ", ".join(c.actuated), "no",
-                    f"{c.first_failure}: {c.residual:.3g} > {c.tolerance:.3g}",
-                    c.message + where,
-                ))
+                rows.append(
+                    (
+                        ", ".join(c.actuated),
+                        "no",
+                        f"{c.first_failure}: {c.residual:.3g} > {c.tolerance:.3g}",
+                        c.message + where,
+                    )
+                )
         return rows
 
     def _header(self) -> str:
@@ -150,8 +154,10 @@ class ActuationTable:
         rows = self._rows()
         width = max([len("actuated")] + [len(r[0]) for r in rows])
         fw = max([len("first failure")] + [len(r[2]) for r in rows])
-        lines = [self._header(), f"  {'actuated':<{width}}  in class  {'first failure':<{fw}}"
-                 "  details"]
+        lines = [
+            self._header(),
+            f"  {'actuated':<{width}}  in class  {'first failure':<{fw}}  details",
+        ]
         lines += [f"  {a:<{width}}  {b:<8}  {c:<{fw}}  {d}" for a, b, c, d in rows]
         return "\n".join(lines + ["", self._footer()])
 
@@ -227,14 +233,20 @@ def _with_actuation(base: Any, actuated: Sequence[str]) -> Any:
     from ..robot import Robot
 
     return Robot(
-        pin.Model(base.model), list(actuated), gravity=base.gravity, springs=base.springs,
-        urdf_xml=base.urdf_xml, package_dirs=base.package_dirs,
-        name=base.name, source=base.source,
+        pin.Model(base.model),
+        list(actuated),
+        gravity=base.gravity,
+        springs=base.springs,
+        urdf_xml=base.urdf_xml,
+        package_dirs=base.package_dirs,
+        name=base.name,
+        source=base.source,
     )
 
 
-def _choice(base: Any, actuated: tuple[str, ...], samples: int, seed: int,
-            domain: Any) -> ActuationChoice:
+def _choice(
+    base: Any, actuated: tuple[str, ...], samples: int, seed: int, domain: Any
+) -> ActuationChoice:
     from ..assumptions import IN_CLASS, check_assumptions
 
     nan = float("nan")
@@ -249,11 +261,20 @@ def _choice(base: Any, actuated: tuple[str, ...], samples: int, seed: int,
     first = next((report[a] for a in IN_CLASS if not report[a].holds), None)
     if first is None:
         msg = "; ".join(f"{a}: {report[a].message}" for a in ("A8", "A9"))
-        return ActuationChoice(actuated, robot.coordinate_names, True, failed, None, nan, nan,
-                               None, msg, report)
+        return ActuationChoice(
+            actuated, robot.coordinate_names, True, failed, None, nan, nan, None, msg, report
+        )
     return ActuationChoice(
-        actuated, robot.coordinate_names, False, failed, first.name, first.residual,
-        first.tolerance, first.worst_q, first.message, report,
+        actuated,
+        robot.coordinate_names,
+        False,
+        failed,
+        first.name,
+        first.residual,
+        first.tolerance,
+        first.worst_q,
+        first.message,
+        report,
     )
 
 
@@ -322,8 +343,11 @@ def find_actuations(
     top = min(len(cand), n - 1)
     if max_actuated is None:
         max_actuated = top
-    if (isinstance(max_actuated, bool) or not isinstance(max_actuated, (int, np.integer))
-            or not 1 <= max_actuated <= top):
+    if (
+        isinstance(max_actuated, bool)
+        or not isinstance(max_actuated, (int, np.integer))
+        or not 1 <= max_actuated <= top
+    ):
         raise ConfigurationError(
             f"max_actuated must be an integer from 1 to {top} ({n} movable joints, "
             f"{len(cand)} candidates, never all joints actuated), got {max_actuated!r}"

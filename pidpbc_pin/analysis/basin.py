@@ -115,8 +115,10 @@ class BasinMap:
             raise ConfigurationError(f"BasinMap.v0 has {v0.shape[0]} rows; expected {N}")
         for name in ("outcome", "status"):
             val = getattr(self, name)
-            if not isinstance(val, (tuple, list)) or len(val) != N or not all(
-                isinstance(x, str) for x in val
+            if (
+                not isinstance(val, (tuple, list))
+                or len(val) != N
+                or not all(isinstance(x, str) for x in val)
             ):
                 raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {val!r:.60}")
         bad = [x for x in self.outcome if x not in BASIN_OUTCOMES]
@@ -127,8 +129,10 @@ class BasinMap:
         err = np.array(_as_matrix([self.error], "BasinMap.error")[0])
         qs = np.array(_as_matrix([self.q_star], "BasinMap.q_star", n)[0])
         for name, val in (("t_final", self.t_final), ("tolerance", self.tolerance)):
-            if isinstance(val, bool) or not isinstance(val, (int, float, np.floating)) or not (
-                math.isfinite(float(val)) and float(val) > 0
+            if (
+                isinstance(val, bool)
+                or not isinstance(val, (int, float, np.floating))
+                or not (math.isfinite(float(val)) and float(val) > 0)
             ):
                 raise ConfigurationError(f"BasinMap.{name} must be a number > 0, got {val!r}")
         if err.shape != (N,):
@@ -194,16 +198,24 @@ class BasinMap:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable summary (without the points)."""
-        return {"controller": self.controller, "points": len(self), "shape": list(self.shape),
-                "axes": list(self.axes), "counts": self.counts(),
-                "fraction": self.fraction, "t_final": float(self.t_final),
-                "tolerance": float(self.tolerance)}
+        return {
+            "controller": self.controller,
+            "points": len(self),
+            "shape": list(self.shape),
+            "axes": list(self.axes),
+            "counts": self.counts(),
+            "fraction": self.fraction,
+            "t_final": float(self.t_final),
+            "tolerance": float(self.tolerance),
+        }
 
     # ------------------------------------------------------------------ display
     def criterion(self) -> str:
         """The convergence criterion in words."""
-        return (f"converged: reached t_final = {self.t_final:g} s with max |q - q*| <= "
-                f"{self.tolerance:g} [rad]/[m]")
+        return (
+            f"converged: reached t_final = {self.t_final:g} s with max |q - q*| <= "
+            f"{self.tolerance:g} [rad]/[m]"
+        )
 
     def _char_map(self) -> list[str]:
         if not self.axes or max(self.shape) > 60:
@@ -211,45 +223,57 @@ class BasinMap:
         sym = np.vectorize(lambda k: _SYMBOL[BASIN_OUTCOMES[k]])(self.grid())
         if len(self.axes) == 1:
             return [f"  {self.axes[0]}: " + "".join(sym)]
-        rows = [f"  rows {self.axes[1]} (top: {self.values[1][-1]:.3g}), columns "
-                f"{self.axes[0]} ({self.values[0][0]:.3g} .. {self.values[0][-1]:.3g}):"]
+        rows = [
+            f"  rows {self.axes[1]} (top: {self.values[1][-1]:.3g}), columns "
+            f"{self.axes[0]} ({self.values[0][0]:.3g} .. {self.values[0][-1]:.3g}):"
+        ]
         rows += ["    " + "".join(sym[:, j]) for j in range(self.shape[1] - 1, -1, -1)]
         return rows
 
     def _lines(self) -> list[str]:
         c = self.counts()
-        over = (" x ".join(f"{a} ({len(v)})" for a, v in zip(self.axes, self.values,
-                                                             strict=True))
-                if self.axes else "an explicit array of initial states")
-        lines = [f"Basin map of {self.controller}",
-                 f"  {len(self)} initial states over {over}",
-                 "  " + ", ".join(f"{k} {v}" for k, v in c.items())
-                 + f": {self.fraction:.1%} converged",
-                 f"  {self.criterion()}"]
+        over = (
+            " x ".join(f"{a} ({len(v)})" for a, v in zip(self.axes, self.values, strict=True))
+            if self.axes
+            else "an explicit array of initial states"
+        )
+        lines = [
+            f"Basin map of {self.controller}",
+            f"  {len(self)} initial states over {over}",
+            "  " + ", ".join(f"{k} {v}" for k, v in c.items()) + f": {self.fraction:.1%} converged",
+            f"  {self.criterion()}",
+        ]
         return lines + self._char_map()
 
     def __str__(self) -> str:
         return "\n".join(self._lines())
 
     def __repr__(self) -> str:
-        return (f"BasinMap({self.controller}, points={len(self)}, "
-                f"fraction={self.fraction:.3g})")
+        return f"BasinMap({self.controller}, points={len(self)}, fraction={self.fraction:.3g})"
 
     def _repr_html_(self) -> str:
         lines = self._lines()
         items = "".join(f"<li>{html.escape(x.strip())}</li>" for x in lines[1:4])
         pre = "\n".join(lines[4:])
         grid = f"<pre>{html.escape(pre)}</pre>" if pre else ""
-        return (f"<div class='pidpbc-basin'><p>{html.escape(lines[0])}</p><ul>{items}</ul>"
-                f"{grid}</div>")
+        return (
+            f"<div class='pidpbc-basin'><p>{html.escape(lines[0])}</p><ul>{items}</ul>{grid}</div>"
+        )
 
-    def plot(self, region: Any = None, others: Sequence[Any] = (), labels: Any = None,
-             ax: Any = None, resolution: int = 25) -> Any:
+    def plot(
+        self,
+        region: Any = None,
+        others: Sequence[Any] = (),
+        labels: Any = None,
+        ax: Any = None,
+        resolution: int = 25,
+    ) -> Any:
         """The map drawn with matplotlib (see :func:`pidpbc_pin.viz.plots.plot_basin`)."""
         from ..viz.plots import plot_basin
 
-        return plot_basin(self, region=region, others=others, labels=labels, ax=ax,
-                          resolution=resolution)
+        return plot_basin(
+            self, region=region, others=others, labels=labels, ax=ax, resolution=resolution
+        )
 
 
 # ---------------------------------------------------------------------------- the grid
@@ -271,8 +295,7 @@ def _axis_values(name: str, values: Any) -> np.ndarray:
     return arr
 
 
-def grid_states(ctrl: Any, grid: Any) -> tuple[np.ndarray, tuple[str, ...],
-                                               tuple[np.ndarray, ...]]:
+def grid_states(ctrl: Any, grid: Any) -> tuple[np.ndarray, tuple[str, ...], tuple[np.ndarray, ...]]:
     """The initial configurations (N, n) of a grid, its axes and values.
 
     ``grid`` is a dict ``{joint: values}`` over one or two coordinates (the others at q*;
@@ -406,17 +429,26 @@ def basin_map(
     if v0 is not None:
         v0 = check_vector(v0, robot.n, "v0", robot.coordinate_names)
     kwargs.setdefault("n_out", 51)
-    runs = simulate_many(ctrl, q0, v0, t_final=t_final, n_jobs=n_jobs, backend=backend,
-                         **kwargs)
+    runs = simulate_many(ctrl, q0, v0, t_final=t_final, n_jobs=n_jobs, backend=backend, **kwargs)
     err = np.abs(runs.final_error).max(axis=1)
     start = np.abs(runs.q0 - np.asarray(ctrl.q_star, dtype=float)).max(axis=1)
-    outcome = tuple(_outcome(s, float(e), tolerance, float(d))
-                    for s, e, d in zip(runs.status, err, start, strict=True))
+    outcome = tuple(
+        _outcome(s, float(e), tolerance, float(d))
+        for s, e, d in zip(runs.status, err, start, strict=True)
+    )
     return BasinMap(
         controller=f"{type(ctrl).__name__}({robot.name!r})",
-        q_star=np.asarray(ctrl.q_star, dtype=float), q0=runs.q0, v0=runs.v0, outcome=outcome,
-        status=runs.status, error=err, t_final=t_final, tolerance=tolerance, axes=axes,
+        q_star=np.asarray(ctrl.q_star, dtype=float),
+        q0=runs.q0,
+        v0=runs.v0,
+        outcome=outcome,
+        status=runs.status,
+        error=err,
+        t_final=t_final,
+        tolerance=tolerance,
+        axes=axes,
         values=values,
-        coordinate_names=tuple(robot.coordinate_names), elapsed=runs.elapsed,
+        coordinate_names=tuple(robot.coordinate_names),
+        elapsed=runs.elapsed,
         messages=runs.message,
     )

@@ -33,22 +33,36 @@ from .. import validation
 from ..errors import ConfigurationError, PidPbcError
 from .basin import BasinMap, basin_map
 
-__all__ = ["ROBUST_KINDS", "Comparison", "ComparisonRow", "Scenarios", "compare",
-           "mismatched_plants"]
+__all__ = [
+    "ROBUST_KINDS",
+    "Comparison",
+    "ComparisonRow",
+    "Scenarios",
+    "compare",
+    "mismatched_plants",
+]
 
 #: The kinds of robustness runs, in the order of the table's columns.
 ROBUST_KINDS = ("model", "noise", "saturation")
 
 
-def _number(name: str, value: Any, *, low: float = 0.0, high: float = math.inf,
-            open_low: bool = True, unit: str = "") -> float:
+def _number(
+    name: str,
+    value: Any,
+    *,
+    low: float = 0.0,
+    high: float = math.inf,
+    open_low: bool = True,
+    unit: str = "",
+) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
         raise ConfigurationError(f"Scenarios.{name} must be a number {unit}, got {value!r:.60}")
     try:
         val = float(value)
     except OverflowError as exc:
-        raise ConfigurationError(f"Scenarios.{name} must be a finite number, got a huge int"
-                                 ) from exc
+        raise ConfigurationError(
+            f"Scenarios.{name} must be a finite number, got a huge int"
+        ) from exc
     ok = (val > low if open_low else val >= low) and val < high and math.isfinite(val)
     if not ok:
         bracket = "(" if open_low else "["
@@ -127,23 +141,29 @@ class Scenarios:
         _number("tolerance", self.tolerance, unit="[rad]/[m]")
         _number("robust_tolerance", self.robust_tolerance, unit="[rad]/[m]")
         validation.seed(self.seed, "Scenarios.seed")
-        if isinstance(self.n_jobs, bool) or not isinstance(self.n_jobs, (int, np.integer)) \
-                or self.n_jobs == 0:
-            raise ConfigurationError(f"Scenarios.n_jobs must be a nonzero integer, got "
-                                     f"{self.n_jobs!r:.40}")
+        if (
+            isinstance(self.n_jobs, bool)
+            or not isinstance(self.n_jobs, (int, np.integer))
+            or self.n_jobs == 0
+        ):
+            raise ConfigurationError(
+                f"Scenarios.n_jobs must be a nonzero integer, got {self.n_jobs!r:.40}"
+            )
         if self.noise is not None:
             try:
                 std = np.array(self.noise, dtype=float).reshape(-1)
             except (TypeError, ValueError, OverflowError) as exc:
                 raise ConfigurationError(
                     f"Scenarios.noise must be a std or a pair (std_q, std_qdot), got "
-                    f"{self.noise!r:.60}") from exc
+                    f"{self.noise!r:.60}"
+                ) from exc
             if std.size not in (1, 2) or not np.all(np.isfinite(std)) or np.any(std < 0):
                 raise ConfigurationError(
                     f"Scenarios.noise must be one or two finite stds >= 0, got {self.noise!r:.60}"
                 )
-        if self.plants is not None and (isinstance(self.plants, (str, bytes, Mapping))
-                                        or not isinstance(self.plants, Sequence)):
+        if self.plants is not None and (
+            isinstance(self.plants, (str, bytes, Mapping)) or not isinstance(self.plants, Sequence)
+        ):
             raise ConfigurationError(
                 f"Scenarios.plants must be a sequence of Robots, got {self.plants!r:.60}"
             )
@@ -182,14 +202,20 @@ def mismatched_plants(robot: Any, error: float) -> list[tuple[str, Any]]:
         return []
     out = []
     name = getattr(robot, "name", None)
-    bundled = name in MODELS and robot.urdf_xml is not None and \
-        robot.urdf_xml == urdf_path(name).read_text(encoding="utf-8")
+    bundled = (
+        name in MODELS
+        and robot.urdf_xml is not None
+        and robot.urdf_xml == urdf_path(name).read_text(encoding="utf-8")
+    )
     for factor in (1.0 - error, 1.0 + error):
         label = f"model x{factor:g}"
         if bundled:
             spec = MODELS[name]
-            params = {f.name: f.default * factor for f in fields(spec.params_type)
-                      if "mass" in f.name or ("length" in f.name and "half" not in f.name)}
+            params = {
+                f.name: f.default * factor
+                for f in fields(spec.params_type)
+                if "mass" in f.name or ("length" in f.name and "half" not in f.name)
+            }
             out.append((label, load_model(name, **params)))
             continue
         if robot.urdf_xml is None:
@@ -197,10 +223,14 @@ def mismatched_plants(robot: Any, error: float) -> list[tuple[str, Any]]:
                 f"robot {name!r} has no URDF text to scale: give Scenarios(plants=[...])"
             )
         springs = {j: (sp.stiffness, sp.rest) for j, sp in robot.springs.items()}
-        plant = Robot.from_urdf(_scale_xml(robot.urdf_xml, factor),
-                                actuated=list(robot.actuated_joints), gravity=robot.gravity,
-                                springs=springs or None,
-                                package_dirs=list(robot.package_dirs), name=name)
+        plant = Robot.from_urdf(
+            _scale_xml(robot.urdf_xml, factor),
+            actuated=list(robot.actuated_joints),
+            gravity=robot.gravity,
+            springs=springs or None,
+            package_dirs=list(robot.package_dirs),
+            name=name,
+        )
         out.append((label, plant))
     return out
 
@@ -243,11 +273,16 @@ class ComparisonRow:
     notes: tuple[str, ...] = ()
 
 
-_COLUMNS = (("nominal", "nominal", "{}"), ("settling [s]", "settling_time", "{:.3g}"),
-            ("overshoot [%]", "overshoot", "{:.3g}"),
-            ("peak |tau|", "peak", "{:.4g}"), ("final error", "final_error", "{:.2e}"),
-            ("certified", "region_fraction", "{:.1%}"), ("basin", "basin_fraction", "{:.1%}"),
-            ("robust", "robust_success", "{:.0%}"))
+_COLUMNS = (
+    ("nominal", "nominal", "{}"),
+    ("settling [s]", "settling_time", "{:.3g}"),
+    ("overshoot [%]", "overshoot", "{:.3g}"),
+    ("peak |tau|", "peak", "{:.4g}"),
+    ("final error", "final_error", "{:.2e}"),
+    ("certified", "region_fraction", "{:.1%}"),
+    ("basin", "basin_fraction", "{:.1%}"),
+    ("robust", "robust_success", "{:.0%}"),
+)
 
 
 @dataclass(frozen=True, repr=False, eq=False)
@@ -271,9 +306,11 @@ class Comparison:
     robust_outcomes: dict[str, tuple[bool, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.rows, (tuple, list)) or not all(
-            isinstance(r, ComparisonRow) for r in self.rows
-        ) or not isinstance(self.scenarios, Scenarios):
+        if (
+            not isinstance(self.rows, (tuple, list))
+            or not all(isinstance(r, ComparisonRow) for r in self.rows)
+            or not isinstance(self.scenarios, Scenarios)
+        ):
             raise ConfigurationError(
                 "Comparison is made by pp.compare(controllers, scenarios); got rows "
                 f"{self.rows!r:.40} and scenarios {self.scenarios!r:.40}"
@@ -283,15 +320,18 @@ class Comparison:
         for r in self.rows:
             if r.label == label:
                 return r
-        raise ConfigurationError(f"no controller {label!r:.40}; the labels are "
-                                 + ", ".join(repr(r.label) for r in self.rows))
+        raise ConfigurationError(
+            f"no controller {label!r:.40}; the labels are "
+            + ", ".join(repr(r.label) for r in self.rows)
+        )
 
     def _cell(self, row: ComparisonRow, attr: str, fmt: str) -> str:
         if attr == "nominal":
             return f"{row.nominal_converged}/{row.nominal_runs}"
         val = float(np.max(row.peak_torque)) if attr == "peak" else getattr(row, attr)
-        return "-" if val is None or (isinstance(val, float) and math.isnan(val)) \
-            else fmt.format(val)
+        return (
+            "-" if val is None or (isinstance(val, float) and math.isnan(val)) else fmt.format(val)
+        )
 
     def to_pandas(self) -> Any:
         """A ``pandas.DataFrame``, one row per controller (index ``controller``)."""
@@ -301,14 +341,21 @@ class Comparison:
             raise ImportError("Comparison.to_pandas() needs pandas: pip install pandas") from exc
         recs = []
         for r in self.rows:
-            rec: dict[str, Any] = {"controller": r.label, "settling_time": r.settling_time,
-                                   "overshoot_pct": r.overshoot}
+            rec: dict[str, Any] = {
+                "controller": r.label,
+                "settling_time": r.settling_time,
+                "overshoot_pct": r.overshoot,
+            }
             for j, v in enumerate(r.peak_torque):
                 rec[f"peak_tau[{j}]"] = float(v)
-            rec.update(final_error=r.final_error,
-                       nominal_converged=f"{r.nominal_converged}/{r.nominal_runs}",
-                       region_fraction=r.region_fraction, basin_fraction=r.basin_fraction,
-                       robust_success=r.robust_success, robust_runs=r.robust_runs)
+            rec.update(
+                final_error=r.final_error,
+                nominal_converged=f"{r.nominal_converged}/{r.nominal_runs}",
+                region_fraction=r.region_fraction,
+                basin_fraction=r.basin_fraction,
+                robust_success=r.robust_success,
+                robust_runs=r.robust_runs,
+            )
             for k, v in r.robust_by_kind.items():
                 rec[f"robust[{k}]"] = v
             recs.append(rec)
@@ -316,22 +363,27 @@ class Comparison:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable table."""
+
         def clean(x: Any) -> Any:
             return None if isinstance(x, float) and not math.isfinite(x) else x
 
-        return {r.label: {"settling_time": clean(float(r.settling_time)),
-                          "overshoot_pct": clean(float(r.overshoot)),
-                          "peak_torque": [clean(float(v)) for v in r.peak_torque],
-                          "final_error": clean(float(r.final_error)),
-                          "nominal_converged": r.nominal_converged,
-                          "nominal_runs": r.nominal_runs,
-                          "region_fraction": clean(float(r.region_fraction)),
-                          "basin_fraction": clean(float(r.basin_fraction)),
-                          "robust_success": clean(float(r.robust_success)),
-                          "robust_by_kind": {k: clean(float(v)) for k, v in
-                                             r.robust_by_kind.items()},
-                          "robust_runs": r.robust_runs, "notes": list(r.notes)}
-                for r in self.rows}
+        return {
+            r.label: {
+                "settling_time": clean(float(r.settling_time)),
+                "overshoot_pct": clean(float(r.overshoot)),
+                "peak_torque": [clean(float(v)) for v in r.peak_torque],
+                "final_error": clean(float(r.final_error)),
+                "nominal_converged": r.nominal_converged,
+                "nominal_runs": r.nominal_runs,
+                "region_fraction": clean(float(r.region_fraction)),
+                "basin_fraction": clean(float(r.basin_fraction)),
+                "robust_success": clean(float(r.robust_success)),
+                "robust_by_kind": {k: clean(float(v)) for k, v in r.robust_by_kind.items()},
+                "robust_runs": r.robust_runs,
+                "notes": list(r.notes),
+            }
+            for r in self.rows
+        }
 
     def _table(self) -> tuple[list[str], list[list[str]]]:
         head = ["controller", *(c[0] for c in _COLUMNS)]
@@ -341,13 +393,17 @@ class Comparison:
     def _footer(self) -> list[str]:
         sc = self.scenarios
         kinds = ", ".join(sorted({k for r in self.rows for k in r.robust_by_kind}))
-        lines = [f"nominal: {sc.q0.shape[0]} start(s) from rest, {sc.t_final:g} s, converged "
-                 f"within {sc.tolerance:g}; robust: {kinds or 'none'}, converged within "
-                 f"{sc.robust_tolerance:g} (seed {sc.seed})"]
+        lines = [
+            f"nominal: {sc.q0.shape[0]} start(s) from rest, {sc.t_final:g} s, converged "
+            f"within {sc.tolerance:g}; robust: {kinds or 'none'}, converged within "
+            f"{sc.robust_tolerance:g} (seed {sc.seed})"
+        ]
         for r in self.rows:
             if r.robust_by_kind:
-                lines.append(f"{r.label}: robust " + ", ".join(
-                    f"{k} {v:.0%}" for k, v in r.robust_by_kind.items()))
+                lines.append(
+                    f"{r.label}: robust "
+                    + ", ".join(f"{k} {v:.0%}" for k, v in r.robust_by_kind.items())
+                )
             lines += [f"{r.label}: {n}" for n in r.notes]
         return lines
 
@@ -368,8 +424,10 @@ class Comparison:
         th = "".join(f"<th>{e(h)}</th>" for h in head)
         tr = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in b) + "</tr>" for b in body)
         foot = "".join(f"<li>{e(x)}</li>" for x in self._footer())
-        return (f"<div class='pidpbc-compare'><table><thead><tr>{th}</tr></thead>"
-                f"<tbody>{tr}</tbody></table><ul>{foot}</ul></div>")
+        return (
+            f"<div class='pidpbc-compare'><table><thead><tr>{th}</tr></thead>"
+            f"<tbody>{tr}</tbody></table><ul>{foot}</ul></div>"
+        )
 
 
 # ---------------------------------------------------------------------------- the runs
@@ -386,46 +444,69 @@ def _overshoot(traj: Any, q_star: np.ndarray) -> float:
 def _nominal(ctrl: Any, sc: Scenarios) -> dict[str, Any]:
     from ..batch import simulate_many
 
-    runs = simulate_many(ctrl, sc.q0, t_final=sc.t_final, n_out=1001, keep_trajectories=True,
-                         n_jobs=sc.n_jobs)
+    runs = simulate_many(
+        ctrl, sc.q0, t_final=sc.t_final, n_out=1001, keep_trajectories=True, n_jobs=sc.n_jobs
+    )
     err = np.abs(runs.final_error).max(axis=1)
     ok = [s == "success" and x <= sc.tolerance for s, x in zip(runs.status, err, strict=True)]
     q_star = np.asarray(ctrl.q_star, dtype=float)
     good = np.array(ok, dtype=bool)
     m = ctrl.robot.m
     if not good.any():  # no transient to measure: only the final error says what happened
-        return {"settling_time": math.nan, "overshoot": math.nan,
-                "peak_torque": np.full(m, np.nan), "final_error": float(np.nanmax(err))
-                if np.any(np.isfinite(err)) else math.nan,
-                "nominal_converged": 0, "nominal_runs": len(ok)}
+        return {
+            "settling_time": math.nan,
+            "overshoot": math.nan,
+            "peak_torque": np.full(m, np.nan),
+            "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.nan,
+            "nominal_converged": 0,
+            "nominal_runs": len(ok),
+        }
     trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g]
-    return {"settling_time": float(np.max(runs.settling_time[good])),
-            "overshoot": float(max(_overshoot(t, q_star) for t in trajs)),
-            "peak_torque": np.max(runs.peak_torque[good], axis=0),
-            "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf,
-            "nominal_converged": int(good.sum()), "nominal_runs": len(ok)}
+    return {
+        "settling_time": float(np.max(runs.settling_time[good])),
+        "overshoot": float(max(_overshoot(t, q_star) for t in trajs)),
+        "peak_torque": np.max(runs.peak_torque[good], axis=0),
+        "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf,
+        "nominal_converged": int(good.sum()),
+        "nominal_runs": len(ok),
+    }
 
 
-def _perturbations(robot: Any, sc: Scenarios, limit: np.ndarray | None
-                   ) -> list[tuple[str, str, dict[str, Any]]]:
+def _perturbations(
+    robot: Any, sc: Scenarios, limit: np.ndarray | None
+) -> list[tuple[str, str, dict[str, Any]]]:
     """(kind, label, simulate keywords) of each robustness run per nominal start."""
     out: list[tuple[str, str, dict[str, Any]]] = []
-    plants = (list(enumerate(sc.plants)) if sc.plants is not None
-              else mismatched_plants(robot, sc.mass_length))
+    plants = (
+        list(enumerate(sc.plants))
+        if sc.plants is not None
+        else mismatched_plants(robot, sc.mass_length)
+    )
     for label, plant in plants:
         out.append(("model", f"plant {label}", {"plant": plant}))
     if sc.noise is not None and np.any(np.asarray(sc.noise, dtype=float) > 0):
         noise = sc.noise if np.ndim(sc.noise) == 0 else tuple(sc.noise)
-        out.append(("noise", f"noise {noise}", {"measurement_noise": noise,
-                                                "control_period": sc.control_period}))
+        out.append(
+            (
+                "noise",
+                f"noise {noise}",
+                {"measurement_noise": noise, "control_period": sc.control_period},
+            )
+        )
     if limit is not None:
-        out.append(("saturation", "torque limit " + np.array2string(limit, precision=4),
-                    {"torque_limits": limit}))
+        out.append(
+            (
+                "saturation",
+                "torque limit " + np.array2string(limit, precision=4),
+                {"torque_limits": limit},
+            )
+        )
     return out
 
 
-def _robust(ctrl: Any, sc: Scenarios, perts: list[tuple[str, str, dict[str, Any]]]
-            ) -> tuple[list[str], list[str], list[bool]]:
+def _robust(
+    ctrl: Any, sc: Scenarios, perts: list[tuple[str, str, dict[str, Any]]]
+) -> tuple[list[str], list[str], list[bool]]:
     from ..batch import simulate_many
 
     kinds, labels, options, q0s = [], [], [], []
@@ -441,16 +522,23 @@ def _robust(ctrl: Any, sc: Scenarios, perts: list[tuple[str, str, dict[str, Any]
     for opt, s in zip(options, seeds, strict=True):
         if "measurement_noise" in opt:
             opt["seed"] = int(s.generate_state(1)[0])
-    runs = simulate_many(ctrl, np.array(q0s), options=options, t_final=sc.t_final, n_out=101,
-                         n_jobs=sc.n_jobs)
+    runs = simulate_many(
+        ctrl, np.array(q0s), options=options, t_final=sc.t_final, n_out=101, n_jobs=sc.n_jobs
+    )
     err = np.abs(runs.final_error).max(axis=1)
-    ok = [s == "success" and x <= sc.robust_tolerance
-          for s, x in zip(runs.status, err, strict=True)]
+    ok = [
+        s == "success" and x <= sc.robust_tolerance for s, x in zip(runs.status, err, strict=True)
+    ]
     return kinds, labels, ok
 
 
-def _row(label: str, ctrl: Any, sc: Scenarios, nominal: dict[str, Any],
-         perts: list[tuple[str, str, dict[str, Any]]]) -> tuple[ComparisonRow, Any, Any, Any]:
+def _row(
+    label: str,
+    ctrl: Any,
+    sc: Scenarios,
+    nominal: dict[str, Any],
+    perts: list[tuple[str, str, dict[str, Any]]],
+) -> tuple[ComparisonRow, Any, Any, Any]:
     from .region import region_of_attraction
 
     notes: list[str] = []
@@ -463,16 +551,25 @@ def _row(label: str, ctrl: Any, sc: Scenarios, nominal: dict[str, Any],
         notes.append(f"no certified region: {exc}")
     basin = None
     if sc.grid is not None:
-        basin = basin_map(ctrl, sc.grid, sc.basin_t_final or sc.t_final,
-                          tolerance=sc.tolerance, n_jobs=sc.n_jobs)
+        basin = basin_map(
+            ctrl, sc.grid, sc.basin_t_final or sc.t_final, tolerance=sc.tolerance, n_jobs=sc.n_jobs
+        )
     kinds, labels, ok = _robust(ctrl, sc, perts)
-    by_kind = {k: float(np.mean([o for kk, o in zip(kinds, ok, strict=True) if kk == k]))
-               for k in ROBUST_KINDS if k in kinds}
+    by_kind = {
+        k: float(np.mean([o for kk, o in zip(kinds, ok, strict=True) if kk == k]))
+        for k in ROBUST_KINDS
+        if k in kinds
+    }
     row = ComparisonRow(
-        label=label, **nominal, region_fraction=region_fraction,
+        label=label,
+        **nominal,
+        region_fraction=region_fraction,
         basin_fraction=math.nan if basin is None else basin.fraction,
-        robust_success=float(np.mean(ok)) if ok else math.nan, robust_by_kind=by_kind,
-        robust_runs=len(ok), notes=tuple(notes))
+        robust_success=float(np.mean(ok)) if ok else math.nan,
+        robust_by_kind=by_kind,
+        robust_runs=len(ok),
+        notes=tuple(notes),
+    )
     return row, region, basin, (tuple(labels), tuple(ok))
 
 
@@ -486,9 +583,13 @@ def _labels(controllers: Sequence[Any], labels: Any) -> list[str]:
                 name, k = f"{base} {k}", k + 1
             out.append(name)
         return out
-    if isinstance(labels, str) or not isinstance(labels, Sequence) or len(labels) != len(
-        controllers
-    ) or not all(isinstance(x, str) for x in labels) or len(set(labels)) != len(labels):
+    if (
+        isinstance(labels, str)
+        or not isinstance(labels, Sequence)
+        or len(labels) != len(controllers)
+        or not all(isinstance(x, str) for x in labels)
+        or len(set(labels)) != len(labels)
+    ):
         raise ConfigurationError(
             f"labels must be {len(controllers)} distinct strings, one per controller, got "
             f"{labels!r:.80}"
@@ -496,8 +597,9 @@ def _labels(controllers: Sequence[Any], labels: Any) -> list[str]:
     return list(labels)
 
 
-def compare(controllers: Sequence[Any], scenarios: Any, labels: Sequence[str] | None = None
-            ) -> Comparison:
+def compare(
+    controllers: Sequence[Any], scenarios: Any, labels: Sequence[str] | None = None
+) -> Comparison:
     """Compare controllers of one robot on the same scenarios: one table.
 
     For each controller (a :class:`~pidpbc_pin.PIDPBC`, an :class:`~pidpbc_pin.LQR`, any
@@ -534,11 +636,13 @@ def compare(controllers: Sequence[Any], scenarios: Any, labels: Sequence[str] | 
         scenarios = Scenarios(**scenarios)
     if not isinstance(scenarios, Scenarios):
         raise ConfigurationError(
-            f"scenarios must be a pp.Scenarios (or a dict of its fields), got "
-            f"{scenarios!r:.60}"
+            f"scenarios must be a pp.Scenarios (or a dict of its fields), got {scenarios!r:.60}"
         )
-    if isinstance(controllers, (str, bytes, Mapping)) or not isinstance(controllers, Sequence) \
-            or not controllers:
+    if (
+        isinstance(controllers, (str, bytes, Mapping))
+        or not isinstance(controllers, Sequence)
+        or not controllers
+    ):
         raise ConfigurationError(
             f"controllers must be a non-empty list of controllers, got {controllers!r:.60}"
         )
@@ -581,5 +685,11 @@ def _run(controllers: list[Any], sc: Scenarios, labels: list[str]) -> Comparison
             regions[label] = region
         if basin is not None:
             basins[label] = basin
-    return Comparison(rows=tuple(rows), scenarios=sc, basins=basins, regions=regions,
-                      robust_labels=run_labels if rows else (), robust_outcomes=outcomes)
+    return Comparison(
+        rows=tuple(rows),
+        scenarios=sc,
+        basins=basins,
+        regions=regions,
+        robust_labels=run_labels if rows else (),
+        robust_outcomes=outcomes,
+    )

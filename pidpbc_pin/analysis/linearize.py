@@ -88,11 +88,11 @@ class Linearization:
 
     def __post_init__(self) -> None:
         for name in ("A", "B", "q_star", "tau_star", "x_star"):
-            object.__setattr__(self, name, _readonly(getattr(self, name),
-                                                     f"Linearization.{name}"))
+            object.__setattr__(self, name, _readonly(getattr(self, name), f"Linearization.{name}"))
         if self.invariant is not None:
-            object.__setattr__(self, "invariant", _readonly(self.invariant,
-                                                            "Linearization.invariant"))
+            object.__setattr__(
+                self, "invariant", _readonly(self.invariant, "Linearization.invariant")
+            )
         self._check_shapes()
 
     def _check_shapes(self) -> None:
@@ -107,8 +107,9 @@ class Linearization:
         for name in ("state_names", "input_names"):
             val = getattr(self, name)
             if not isinstance(val, (tuple, list)) or not all(isinstance(x, str) for x in val):
-                raise ConfigurationError(f"Linearization.{name} must be a tuple of str, got "
-                                         f"{val!r:.60}")
+                raise ConfigurationError(
+                    f"Linearization.{name} must be a tuple of str, got {val!r:.60}"
+                )
         if len(self.state_names) != N or len(self.input_names) != B.shape[1]:
             raise ConfigurationError(
                 f"Linearization needs {N} state names and {B.shape[1]} input names, got "
@@ -119,16 +120,21 @@ class Linearization:
                 f"Linearization.x_star must be ({N},) and q_star, tau_star vectors; got "
                 f"{self.x_star.shape}, {self.q_star.shape}, {self.tau_star.shape}"
             )
-        if self.invariant is not None and (self.invariant.ndim != 2
-                                           or self.invariant.shape[1] != N):
+        if self.invariant is not None and (
+            self.invariant.ndim != 2 or self.invariant.shape[1] != N
+        ):
             raise ConfigurationError(
                 f"Linearization.invariant must be (m, {N}), got {self.invariant.shape}"
             )
         idx = self.invariant_states
         m_inv = 0 if self.invariant is None else self.invariant.shape[0]
-        if not isinstance(idx, (tuple, list)) or len(idx) != m_inv or not all(
-            isinstance(i, (int, np.integer)) and not isinstance(i, bool) and 0 <= i < N
-            for i in idx
+        if (
+            not isinstance(idx, (tuple, list))
+            or len(idx) != m_inv
+            or not all(
+                isinstance(i, (int, np.integer)) and not isinstance(i, bool) and 0 <= i < N
+                for i in idx
+            )
         ):
             raise ConfigurationError(
                 f"Linearization.invariant_states must be {m_inv} state indices in [0, {N}), "

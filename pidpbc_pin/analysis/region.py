@@ -109,7 +109,12 @@ class _Bank:
         return w[:, 0] / np.maximum(np.abs(w).max(axis=1), 1e-300)
 
     def potential(
-        self, ke: float, ka: float, ku: float, KI: np.ndarray, qa_star: np.ndarray,
+        self,
+        ke: float,
+        ka: float,
+        ku: float,
+        KI: np.ndarray,
+        qa_star: np.ndarray,
         VN_star: np.ndarray,
     ) -> np.ndarray:
         """V_d(q) of eq. vdph at every sample, (N,)."""
@@ -172,8 +177,7 @@ class RegionEstimate:
     fraction: float
     extent: tuple[np.ndarray, np.ndarray] | None
     coordinate_names: tuple[str, ...]
-    _member: Callable[[np.ndarray, np.ndarray], bool] | None = field(default=None,
-                                                                      compare=False)
+    _member: Callable[[np.ndarray, np.ndarray], bool] | None = field(default=None, compare=False)
     _draw: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray] | None] | None = field(
         default=None, compare=False
     )
@@ -258,11 +262,13 @@ class RegionEstimate:
         )
         if self.extent is not None:
             lines.append(
-                "  at rest it reaches " + domain_text(names, self.extent)
+                "  at rest it reaches "
+                + domain_text(names, self.extent)
                 + f" ({self.fraction:.1%} of the domain's samples)"
             )
         boundary = (
-            f"{self.boundary_samples} samples of the boundary" if self.boundary_samples
+            f"{self.boundary_samples} samples of the boundary"
+            if self.boundary_samples
             else "the boundary in closed form"
         )
         lines.append(
@@ -310,9 +316,9 @@ class RegionEstimate:
             "seed": self.seed,
             "domain": {"lower": vec(lo), "upper": vec(hi)},
             "fraction": float(self.fraction),
-            "extent": None if self.extent is None else {
-                "lower": vec(self.extent[0]), "upper": vec(self.extent[1])
-            },
+            "extent": None
+            if self.extent is None
+            else {"lower": vec(self.extent[0]), "upper": vec(self.extent[1])},
             "coordinates": list(self.coordinate_names),
         }
 
@@ -348,8 +354,9 @@ class _PidpbcLevel:
         points, Vd_seg = _segment_potential(self.ctrl, q, SEGMENT_POINTS)
         return bool(np.all(Vd_seg <= self.level) and all(self.good(p) for p in points))
 
-    def draw(self, g: np.random.Generator, box: tuple[np.ndarray, np.ndarray]
-             ) -> tuple[np.ndarray, np.ndarray] | None:
+    def draw(
+        self, g: np.random.Generator, box: tuple[np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray] | None:
         """A state inside: on a random ray from q* towards a point of the box, before the
         ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there."""
         ctrl, level = self.ctrl, self.level
@@ -395,8 +402,11 @@ def _refine_boundary(
         return q
 
     res = minimize(
-        lambda x: ctrl.desired_potential(full(x)), q0[free], method="L-BFGS-B",
-        bounds=list(zip(lo[free], hi[free], strict=True)), options={"maxiter": 60},
+        lambda x: ctrl.desired_potential(full(x)),
+        q0[free],
+        method="L-BFGS-B",
+        bounds=list(zip(lo[free], hi[free], strict=True)),
+        options={"maxiter": 60},
     )
     return full(np.asarray(res.x))
 
@@ -410,17 +420,22 @@ def _refine_bad(
 
     ctrl = lev.ctrl
     if which == "A5":
+
         def cons(q: np.ndarray) -> float:
             return lev.det_margin - lev.det_ratio(q)
     else:
+
         def cons(q: np.ndarray) -> float:
             return MD_TOLERANCE - lev.md_ratio(q)
 
     try:
         res = minimize(
-            ctrl.desired_potential, q0, method="SLSQP",
+            ctrl.desired_potential,
+            q0,
+            method="SLSQP",
             bounds=list(zip(lo, hi, strict=True)),
-            constraints=[{"type": "ineq", "fun": cons}], options={"maxiter": 60},
+            constraints=[{"type": "ineq", "fun": cons}],
+            options={"maxiter": 60},
         )
     except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
         return q0
@@ -430,8 +445,12 @@ def _refine_bad(
 
 
 def _pidpbc_candidates(
-    lev: _PidpbcLevel, box: tuple[np.ndarray, np.ndarray], qs: np.ndarray, qb: np.ndarray,
-    faces: np.ndarray, refine: bool,
+    lev: _PidpbcLevel,
+    box: tuple[np.ndarray, np.ndarray],
+    qs: np.ndarray,
+    qb: np.ndarray,
+    faces: np.ndarray,
+    refine: bool,
 ) -> list[tuple[float, str, np.ndarray, str]]:
     """Levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
     sample where A5 or A7 fails and the lowest samples of the boundary, each refined."""
@@ -448,9 +467,15 @@ def _pidpbc_candidates(
     lev.samples_Vd = Vd
     out: list[tuple[float, str, np.ndarray, str]] = []
     if not lev.good(ctrl.q_star) or not _hessian_ok(ctrl):
-        out.append((ctrl.desired_potential(ctrl.q_star), "equilibrium", ctrl.q_star.copy(),
-                    "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not "
-                    "positive definite)"))
+        out.append(
+            (
+                ctrl.desired_potential(ctrl.q_star),
+                "equilibrium",
+                ctrl.q_star.copy(),
+                "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not "
+                "positive definite)",
+            )
+        )
     for name, bad, what in (
         ("A5", det_r <= lev.det_margin, f"det K(q_u)/det K(q_u*) falls to {lev.det_margin:g}"),
         ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
@@ -469,15 +494,25 @@ def _pidpbc_candidates(
             q = qr if ctrl.desired_potential(qr) < Vb[k] else q
         i = int(faces[k]) // 2
         side = "lower" if faces[k] % 2 == 0 else "upper"
-        out.append((ctrl.desired_potential(q), "domain", q,
-                    f"V_d reaches the level on the {side} face "
-                    f"{robot.coordinate_names[i]} = {q[i]:.4g} of the domain"))
+        out.append(
+            (
+                ctrl.desired_potential(q),
+                "domain",
+                q,
+                f"V_d reaches the level on the {side} face "
+                f"{robot.coordinate_names[i]} = {q[i]:.4g} of the domain",
+            )
+        )
     return out
 
 
 def _pidpbc_region(
-    ctrl: Any, box: tuple[np.ndarray, np.ndarray], samples: int, seed: int,
-    det_margin: float, refine: bool,
+    ctrl: Any,
+    box: tuple[np.ndarray, np.ndarray],
+    samples: int,
+    seed: int,
+    det_margin: float,
+    refine: bool,
 ) -> RegionEstimate:
     """:func:`region_of_attraction` for a PID-PBC (see the module docstring)."""
     robot = ctrl.robot
@@ -497,11 +532,22 @@ def _pidpbc_region(
     inside = [] if level <= Vd_star else [q for q in qs[good] if lev.member(q, 0 * q)]
     extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if inside else None
     return RegionEstimate(
-        controller=repr(ctrl), lyapunov="H_d (eq. tilhd)", level=float(level),
-        minimum=float(Vd_star), binding=binding, binding_q=np.asarray(where, dtype=float),
-        binding_state=None, detail=what, samples=samples, boundary_samples=nb, seed=seed,
-        domain=box, fraction=len(inside) / samples, extent=extent,
-        coordinate_names=robot.coordinate_names, _member=lev.member,
+        controller=repr(ctrl),
+        lyapunov="H_d (eq. tilhd)",
+        level=float(level),
+        minimum=float(Vd_star),
+        binding=binding,
+        binding_q=np.asarray(where, dtype=float),
+        binding_state=None,
+        detail=what,
+        samples=samples,
+        boundary_samples=nb,
+        seed=seed,
+        domain=box,
+        fraction=len(inside) / samples,
+        extent=extent,
+        coordinate_names=robot.coordinate_names,
+        _member=lev.member,
         _draw=functools.partial(lev.draw, box=box),
     )
 
@@ -576,13 +622,16 @@ def _quadratic_region(
     P = np.asarray(ctrl.P, dtype=float)
     Pinv = np.linalg.inv(P)
     L = np.linalg.cholesky(P)
-    faces = [(float((b - q_star[i]) ** 2 / Pinv[i, i]), i, b)
-             for i in range(n) for b in (lo[i], hi[i])]
+    faces = [
+        (float((b - q_star[i]) ** 2 / Pinv[i, i]), i, b) for i in range(n) for b in (lo[i], hi[i])
+    ]
     c_box, i_box, b_box = min(faces)
     e_box = Pinv[:, i_box] * (b_box - q_star[i_box]) / Pinv[i_box, i_box]  # argmin on the face
     level, binding, where = c_box, "domain", e_box
-    detail = (f"the ellipsoid touches the face {robot.coordinate_names[i_box]} = {b_box:.4g} "
-              "of the domain")
+    detail = (
+        f"the ellipsoid touches the face {robot.coordinate_names[i_box]} = {b_box:.4g} "
+        "of the domain"
+    )
     rng = np.random.default_rng(seed)
 
     def V(e: np.ndarray) -> float:
@@ -603,8 +652,7 @@ def _quadratic_region(
                 e = _refine_rate(V, rate, e)
             if V(e) < level:
                 level, binding, where = V(e), "dV/dt", e
-                detail = (f"dV/dt = {rate(e):.3g} >= 0 of the nonlinear closed loop at this "
-                          "state")
+                detail = f"dV/dt = {rate(e):.3g} >= 0 of the nonlinear closed loop at this state"
 
     def member(q: np.ndarray, v: np.ndarray) -> bool:
         return ctrl.lyapunov(q, v) <= level
@@ -619,11 +667,23 @@ def _quadratic_region(
     half = np.sqrt(level * np.diag(np.linalg.inv(Pqq)))
     extent = (np.maximum(q_star - half, lo), np.minimum(q_star + half, hi))
     return RegionEstimate(
-        controller=repr(ctrl), lyapunov="x^T P x (LQR)", level=float(level), minimum=0.0,
-        binding=binding, binding_q=q_star + where[:n], binding_state=np.concatenate(
-            [q_star + where[:n], where[n:]]), detail=detail, samples=2 * samples,
-        boundary_samples=0, seed=seed, domain=box, fraction=frac, extent=extent,
-        coordinate_names=robot.coordinate_names, _member=member, _draw=draw,
+        controller=repr(ctrl),
+        lyapunov="x^T P x (LQR)",
+        level=float(level),
+        minimum=0.0,
+        binding=binding,
+        binding_q=q_star + where[:n],
+        binding_state=np.concatenate([q_star + where[:n], where[n:]]),
+        detail=detail,
+        samples=2 * samples,
+        boundary_samples=0,
+        seed=seed,
+        domain=box,
+        fraction=frac,
+        extent=extent,
+        coordinate_names=robot.coordinate_names,
+        _member=member,
+        _draw=draw,
     )
 
 
@@ -634,8 +694,13 @@ def _refine_rate(
     from scipy.optimize import minimize
 
     try:
-        res = minimize(V, e0, method="SLSQP", constraints=[{"type": "ineq", "fun": rate}],
-                       options={"maxiter": 60})
+        res = minimize(
+            V,
+            e0,
+            method="SLSQP",
+            constraints=[{"type": "ineq", "fun": rate}],
+            options={"maxiter": 60},
+        )
     except (ValueError, np.linalg.LinAlgError, PidPbcError):  # pragma: no cover
         return e0
     e = np.asarray(res.x)
@@ -712,7 +777,8 @@ def region_of_attraction(
     if np.any(q_star < box[0]) or np.any(q_star > box[1]):
         raise ConfigurationError(
             "the domain must contain the equilibrium q* = "
-            + np.array2string(q_star, precision=4, separator=", ") + "; it is "
+            + np.array2string(q_star, precision=4, separator=", ")
+            + "; it is "
             + domain_text(robot.coordinate_names, box)
         )
     if isinstance(ctrl, PIDPBC):

@@ -73,7 +73,9 @@ class NominalRun:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "q0": [float(x) for x in self.q0], "t_final": self.t_final, "status": self.status,
+            "q0": [float(x) for x in self.q0],
+            "t_final": self.t_final,
+            "status": self.status,
             "peak_torque": [float(x) for x in self.peak_torque],
             "final_error": float(self.final_error),
         }
@@ -226,8 +228,14 @@ class TuningResult:
         return {
             "robot": self.controller.robot.name,
             "q_star": [float(x) for x in self.controller.q_star],
-            "gains": {"ke": g.ke, "ka": g.ka, "ku": g.ku, "KP": mat(g.KP), "KI": mat(g.KI),
-                      "KD": mat(g.KD)},
+            "gains": {
+                "ke": g.ke,
+                "ka": g.ka,
+                "ku": g.ku,
+                "KP": mat(g.KP),
+                "KI": mat(g.KI),
+                "KD": mat(g.KD),
+            },
             "decay_rate": float(self.decay_rate),
             "objective": self.objective,
             "value": float(self.value),
@@ -254,8 +262,10 @@ def _gains_repr(g: Any) -> str:
             return "diag(" + ", ".join(f"{v:.4g}" for v in np.diag(a)) + ")"
         return np.array2string(a, precision=4)
 
-    return (f"ke={fmt(g.ke)}, ka={fmt(g.ka)}, ku={fmt(g.ku)}, KP={fmt(g.KP)}, "
-            f"KI={fmt(g.KI)}, KD={fmt(g.KD)}")
+    return (
+        f"ke={fmt(g.ke)}, ka={fmt(g.ka)}, ku={fmt(g.ku)}, KP={fmt(g.KP)}, "
+        f"KI={fmt(g.KI)}, KD={fmt(g.KD)}"
+    )
 
 
 def gains_text(gains: Any) -> str:
@@ -307,9 +317,18 @@ class _Problem:
     seed: int
 
 
-def _problem(robot: Any, q_star: np.ndarray, cancel: bool, report: Any, box: Any,
-             samples: int, seed: int, det_margin: float, diagonal: bool,
-             objective: str) -> _Problem:
+def _problem(
+    robot: Any,
+    q_star: np.ndarray,
+    cancel: bool,
+    report: Any,
+    box: Any,
+    samples: int,
+    seed: int,
+    det_margin: float,
+    diagonal: bool,
+    objective: str,
+) -> _Problem:
     lo, hi = box
     n, s = robot.n, robot.s
     # the same samples as PIDPBC.check_gains(samples, box, seed)
@@ -317,9 +336,23 @@ def _problem(robot: Any, q_star: np.ndarray, cancel: bool, report: Any, box: Any
     qb, _ = _boundary_samples(np.random.default_rng([seed, 1]), lo, hi, max(4 * n, samples // 4))
     star = _Bank(robot, q_star[None, :])
     return _Problem(
-        robot, q_star, cancel, report, _Bank(robot, qs), _Bank(robot, qb),
-        robot.coupling_potential(q_star[:s]), robot.potential_hessian(q_star)[:s, :s],
-        star.X[0], star.P1[0], star.P2[0], det_margin, diagonal, objective, box, samples, seed,
+        robot,
+        q_star,
+        cancel,
+        report,
+        _Bank(robot, qs),
+        _Bank(robot, qb),
+        robot.coupling_potential(q_star[:s]),
+        robot.potential_hessian(q_star)[:s, :s],
+        star.X[0],
+        star.P1[0],
+        star.P2[0],
+        det_margin,
+        diagonal,
+        objective,
+        box,
+        samples,
+        seed,
     )
 
 
@@ -330,10 +363,16 @@ def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Any
     k = m if diagonal else 1
 
     def mat(v: np.ndarray) -> Any:
-        return np.diag(10.0 ** v) if diagonal else float(10.0 ** v[0])
+        return np.diag(10.0**v) if diagonal else float(10.0 ** v[0])
 
-    return Gains(ke=1.0, ka=ka, ku=float(sku * 10.0 ** x[0]), KP=mat(x[1:1 + k]),
-                 KI=mat(x[1 + k:1 + 2 * k]), KD=mat(x[1 + 2 * k:1 + 3 * k]))
+    return Gains(
+        ke=1.0,
+        ka=ka,
+        ku=float(sku * 10.0 ** x[0]),
+        KP=mat(x[1 : 1 + k]),
+        KI=mat(x[1 + k : 1 + 2 * k]),
+        KD=mat(x[1 + 2 * k : 1 + 3 * k]),
+    )
 
 
 def _margins(p: _Problem, g: Any) -> dict[str, tuple[float, np.ndarray | None]]:
@@ -392,8 +431,9 @@ class _Objective:
         self._cache: dict[bytes, float] = {}
 
     def gains(self, x: np.ndarray) -> Any:
-        return _unpack(np.asarray(x, dtype=float), self.ka, self.sku, self.p.robot.m,
-                       self.p.diagonal)
+        return _unpack(
+            np.asarray(x, dtype=float), self.ka, self.sku, self.p.robot.m, self.p.diagonal
+        )
 
     def __call__(self, x: np.ndarray) -> float:
         key = np.asarray(x, dtype=float).tobytes()
@@ -428,8 +468,9 @@ class _Objective:
         return -rate
 
 
-def _search(obj: _Objective, dims: int, seed: int, maxiter: int, popsize: int
-            ) -> tuple[np.ndarray, float]:
+def _search(
+    obj: _Objective, dims: int, seed: int, maxiter: int, popsize: int
+) -> tuple[np.ndarray, float]:
     """Seeded differential evolution on the log-magnitudes, then Nelder-Mead from its best."""
     from scipy.optimize import differential_evolution, minimize
 
@@ -437,13 +478,25 @@ def _search(obj: _Objective, dims: int, seed: int, maxiter: int, popsize: int
     names = ["ku"] + ["KP"] * k + ["KI"] * k + ["KD"] * k
     bounds = [LOG_BOUNDS[k] for k in names]
     res = differential_evolution(
-        obj, bounds, seed=seed, maxiter=maxiter, popsize=popsize, tol=1e-8, polish=False,
-        init="latinhypercube", updating="immediate",
+        obj,
+        bounds,
+        seed=seed,
+        maxiter=maxiter,
+        popsize=popsize,
+        tol=1e-8,
+        polish=False,
+        init="latinhypercube",
+        updating="immediate",
     )
     x, f = np.asarray(res.x), float(res.fun)
     if f < _INFEASIBLE:
-        nm = minimize(obj, x, method="Nelder-Mead", bounds=bounds,
-                      options={"maxfev": 30 * len(x), "xatol": 1e-4, "fatol": 1e-7})
+        nm = minimize(
+            obj,
+            x,
+            method="Nelder-Mead",
+            bounds=bounds,
+            options={"maxfev": 30 * len(x), "xatol": 1e-4, "fatol": 1e-7},
+        )
         if float(nm.fun) < f:
             x, f = np.asarray(nm.x), float(nm.fun)
     return x, f
@@ -465,8 +518,9 @@ def _sign_of_keku(robot: Any, q_star: np.ndarray) -> float:
     names = robot.coordinate_names[:s]
 
     def direction(k: int) -> str:
-        return "(" + ", ".join(f"{c}: {v:+.3g}" for c, v in zip(names, vec[:, k], strict=True)
-                               ) + ")"
+        return (
+            "(" + ", ".join(f"{c}: {v:+.3g}" for c, v in zip(names, vec[:, k], strict=True)) + ")"
+        )
 
     flat = np.abs(lam) <= 1e-8 * scale
     if np.any(flat):
@@ -496,10 +550,12 @@ def _patterns(sigma: float, lemma1: Any) -> tuple[list[tuple[float, float]], boo
         if lemma1 is False:
             return [(1.0, 1.0), (-1.0, 1.0)], False, notes
         return [(1.0, 1.0)], True, notes
-    why = ("V_u has a maximum at q_u* (e.g. an upright pendulum): A7 needs ke ku < 0, so "
-           "sign(ke) = sign(ka) = sign(ku) (Lemma 1, eq. sigcon) cannot hold with it (remark "
-           "R2 of the paper); the passivity argument of Sec. 3 is given up, Prop. 3's "
-           "Lyapunov argument is kept")
+    why = (
+        "V_u has a maximum at q_u* (e.g. an upright pendulum): A7 needs ke ku < 0, so "
+        "sign(ke) = sign(ka) = sign(ku) (Lemma 1, eq. sigcon) cannot hold with it (remark "
+        "R2 of the paper); the passivity argument of Sec. 3 is given up, Prop. 3's "
+        "Lyapunov argument is kept"
+    )
     if lemma1 is True:
         raise GainError(f"Lemma 1's sign condition and A7 cannot both hold: {why}")
     notes.append(why)
@@ -508,21 +564,23 @@ def _patterns(sigma: float, lemma1: Any) -> tuple[list[tuple[float, float]], boo
 
 def _infeasible(objs: list[_Objective], box: Any, robot: Any, det_margin: float) -> GainError:
     """The GainError for a search that found no gains meeting the conditions."""
-    least = min((o.least for o in objs if o.least is not None), key=lambda t: t[0],
-                default=None)
+    least = min((o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None)
     where = domain_text(robot.coordinate_names, box)
     if least is None:
         return GainError(f"no gains could be evaluated on the domain {where}")
     _, g, marg = least
     name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
-    at = "" if q is None else " at q = " + np.array2string(np.asarray(q), precision=4,
-                                                            separator=", ")
+    at = (
+        ""
+        if q is None
+        else " at q = " + np.array2string(np.asarray(q), precision=4, separator=", ")
+    )
     what = {
         "A5": f"det K(q_u)/det K(q_u*) >= {det_margin:g} (well-posedness with a margin): the "
-              f"best gains found still reach {val + det_margin:.3g}{at}, so K(q_u) becomes "
-              "singular inside the domain",
+        f"best gains found still reach {val + det_margin:.3g}{at}, so K(q_u) becomes "
+        "singular inside the domain",
         "A7": f"M_d(q_u) > 0: the best gains found still reach min eig/max eig "
-              f"{val + TUNE_MD_FLOOR:.3g}{at}",
+        f"{val + TUNE_MD_FLOOR:.3g}{at}",
         "hessian": "an isolated minimum of V_d at q* (its Hessian stays indefinite)",
         "distinct": "ka != ku",
     }[name]
@@ -538,6 +596,7 @@ def _rounded(p: _Problem, g: Any) -> Any:
     """g with every gain rounded to 4 significant digits if that still meets the
     constraints, else to 6, else g itself."""
     for digits in (4, 6):
+
         def r(x: Any, d: int = digits) -> Any:
             a = np.asarray(x, dtype=float)
             out = np.vectorize(lambda v: float(f"{v:.{d}g}"))(a)
@@ -580,11 +639,15 @@ def _weights(objective: Any) -> dict[str, float] | None:
     return out
 
 
-def _check_options(objective: Any, lemma1: Any, det_margin: Any, maxiter: Any,
-                   popsize: Any) -> None:
+def _check_options(
+    objective: Any, lemma1: Any, det_margin: Any, maxiter: Any, popsize: Any
+) -> None:
     _weights(objective)
-    if lemma1 not in ("auto", True, False) or isinstance(lemma1, (int, float)) and not \
-            isinstance(lemma1, bool):
+    if (
+        lemma1 not in ("auto", True, False)
+        or isinstance(lemma1, (int, float))
+        and not isinstance(lemma1, bool)
+    ):
         raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
     if isinstance(det_margin, bool) or not (
         isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
@@ -681,26 +744,40 @@ def tune_gains(
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     samples, seed = validation.samples(samples), validation.seed(seed)
     _check_options(objective, lemma1, det_margin, maxiter, popsize)
-    if isinstance(mix_evaluations, bool) or not isinstance(mix_evaluations, (int, np.integer)) \
-            or mix_evaluations < 1:
+    if (
+        isinstance(mix_evaluations, bool)
+        or not isinstance(mix_evaluations, (int, np.integer))
+        or mix_evaluations < 1
+    ):
         raise ConfigurationError(
-            f"mix_evaluations must be a positive integer, got {mix_evaluations!r}")
+            f"mix_evaluations must be a positive integer, got {mix_evaluations!r}"
+        )
     weights = _weights(objective)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
-    probe = PIDPBC(robot, Gains(ke=1.0, ka=1.0, ku=2.0), q_star, cancel_potential,
-                   _report=report)
+    probe = PIDPBC(robot, Gains(ke=1.0, ka=1.0, ku=2.0), q_star, cancel_potential, _report=report)
     q_star = probe.q_star
     box = validation.domain(robot, domain)
     if np.any(q_star < box[0]) or np.any(q_star > box[1]):
         raise ConfigurationError(
-            "the domain must contain q* = " + np.array2string(q_star, precision=4, separator=", ")
-            + "; it is " + domain_text(robot.coordinate_names, box)
+            "the domain must contain q* = "
+            + np.array2string(q_star, precision=4, separator=", ")
+            + "; it is "
+            + domain_text(robot.coordinate_names, box)
         )
     patterns, holds1, notes = _patterns(_sign_of_keku(robot, q_star), lemma1)
-    p = _problem(robot, q_star, bool(cancel_potential), report, box, samples, seed,
-                 float(det_margin), bool(diagonal) and robot.m > 1,
-                 "decay" if weights else str(objective))
+    p = _problem(
+        robot,
+        q_star,
+        bool(cancel_potential),
+        report,
+        box,
+        samples,
+        seed,
+        float(det_margin),
+        bool(diagonal) and robot.m > 1,
+        "decay" if weights else str(objective),
+    )
     dims = 1 + 3 * (robot.m if p.diagonal else 1)
     best: tuple[float, _Objective, np.ndarray] | None = None
     objs = []
@@ -718,13 +795,19 @@ def tune_gains(
         gains = mix.run(best[2])
         mixed = (_mix_label(weights), mix)
     evaluations = sum(o.evaluations for o in objs) + (mixed[1].evaluations if mixed else 0)
-    return _result(p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations,
-                   t0)
+    return _result(p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations, t0)
 
 
-def _result(p: _Problem, gains: Any, holds1: bool, notes: list[str],
-            mixed: tuple[str, _Mix] | None, region_samples: int, evaluations: int,
-            t0: float) -> TuningResult:
+def _result(
+    p: _Problem,
+    gains: Any,
+    holds1: bool,
+    notes: list[str],
+    mixed: tuple[str, _Mix] | None,
+    region_samples: int,
+    evaluations: int,
+    t0: float,
+) -> TuningResult:
     """The TuningResult for the final gains: controller, poles, GainReport, region, run."""
     from ..controller import PIDPBC
     from .region import region_of_attraction
@@ -732,8 +815,9 @@ def _result(p: _Problem, gains: Any, holds1: bool, notes: list[str],
     robot, box = p.robot, p.bank_box
     ctrl = PIDPBC(robot, gains, p.q_star, p.cancel, _report=p.report)
     rate, poles = decay_rate(ctrl)
-    region = region_of_attraction(ctrl, box, samples=region_samples, seed=p.seed,
-                                  det_margin=p.det_margin)
+    region = region_of_attraction(
+        ctrl, box, samples=region_samples, seed=p.seed, det_margin=p.det_margin
+    )
     nominal = nominal_run(ctrl, domain=box)
     if mixed is not None:
         label, mix = mixed
@@ -743,11 +827,22 @@ def _result(p: _Problem, gains: Any, holds1: bool, notes: list[str],
         value = rate if p.objective == "decay" else _region_fraction(p, gains)
     signs = tuple("+" if x > 0 else "-" for x in (gains.ke, gains.ka, gains.ku))
     return TuningResult(
-        gains=gains, controller=ctrl, decay_rate=rate, poles=poles,
-        report=ctrl.check_gains(samples=p.samples, domain=box, seed=p.seed), region=region,
-        nominal=nominal, objective=label, value=float(value), domain=box,
-        samples=p.samples, seed=p.seed, sign_pattern="(" + ", ".join(signs) + ")",
-        lemma1=holds1, notes=tuple(notes), evaluations=evaluations,
+        gains=gains,
+        controller=ctrl,
+        decay_rate=rate,
+        poles=poles,
+        report=ctrl.check_gains(samples=p.samples, domain=box, seed=p.seed),
+        region=region,
+        nominal=nominal,
+        objective=label,
+        value=float(value),
+        domain=box,
+        samples=p.samples,
+        seed=p.seed,
+        sign_pattern="(" + ", ".join(signs) + ")",
+        lemma1=holds1,
+        notes=tuple(notes),
+        evaluations=evaluations,
         wall_time=time.perf_counter() - t0,
     )
 
@@ -776,8 +871,11 @@ class _Mix:
     def value(self, rate: float, fraction: float, peak: float) -> float:
         assert self.ref is not None
         rate0, peak0 = self.ref
-        return (self.w.get("decay", 0.0) * rate / rate0 + self.w.get("region", 0.0) * fraction
-                - self.w.get("torque", 0.0) * peak / peak0)
+        return (
+            self.w.get("decay", 0.0) * rate / rate0
+            + self.w.get("region", 0.0) * fraction
+            - self.w.get("torque", 0.0) * peak / peak0
+        )
 
     def _terms(self, x: np.ndarray) -> tuple[float, float, float] | None:
         from ..controller import PIDPBC
@@ -812,7 +910,12 @@ class _Mix:
 
         k = (len(x0) - 1) // 3
         names = ["ku"] + ["KP"] * k + ["KI"] * k + ["KD"] * k
-        res = minimize(f, x0, method="Nelder-Mead", bounds=[LOG_BOUNDS[n] for n in names],
-                       options={"maxfev": self.budget, "xatol": 1e-4, "fatol": 1e-6})
+        res = minimize(
+            f,
+            x0,
+            method="Nelder-Mead",
+            bounds=[LOG_BOUNDS[n] for n in names],
+            options={"maxfev": self.budget, "xatol": 1e-4, "fatol": 1e-6},
+        )
         best = np.asarray(res.x) if float(res.fun) < -self.value(*start) else x0
         return self.obj.gains(best)

@@ -38,8 +38,10 @@ class _Signals:
                 self._cmd = self.held
             else:
                 tau = np.empty((self.N, self.loop.m))
-                laws = [getattr(c, "control_unchecked", None) or c.control
-                        for c in self.loop.opts.controllers]
+                laws = [
+                    getattr(c, "control_unchecked", None) or c.control
+                    for c in self.loop.opts.controllers
+                ]
                 q, v, xi, seg = self.q, self.v, self.xi, self.seg
                 for k in range(self.N):
                     try:
@@ -81,8 +83,9 @@ class _Signals:
             if rows.size == 0:
                 continue
             aux = None if self.aux is None else self.aux[rows]
-            values = c.diagnostics(self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux,
-                                   self.loop.opts.period)
+            values = c.diagnostics(
+                self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux, self.loop.opts.period
+            )
             for name, val in values.items():
                 if name not in DIAGNOSTICS or val is None:
                     continue
@@ -117,13 +120,27 @@ def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajec
     ctrl = o.ctrl
     limited = loop.plant.limits is not None
     return Trajectory(
-        t=sig.t, q=sig.q, v=sig.v, q_star=q_star, **{name: None for name in LAZY},
+        t=sig.t,
+        q=sig.q,
+        v=sig.v,
+        q_star=q_star,
+        **{name: None for name in LAZY},
         dissipation=np.array(loop.records.w, dtype=float) if o.record_dissipation else None,
-        status=status, message=message, coordinate_names=tuple(ctrl.robot.coordinate_names),
-        robot_name=str(getattr(ctrl.robot, "name", "")), setpoint_times=o.setpoint_times,
-        control_period=o.control_period, form=str(getattr(ctrl, "form", "")),
-        nfev=loop.monitor.nfev, wall_time=wall, controller=ctrl, xi=sig.xi,
-        tau_command=sig.commanded() if limited else None, disturbance=sig.disturbance(),
-        plant_name=str(getattr(loop.plant.robot, "name", "")), engine="pinocchio",
-        _deferred=sig.evaluate, **_limit_reports(loop, sig),
+        status=status,
+        message=message,
+        coordinate_names=tuple(ctrl.robot.coordinate_names),
+        robot_name=str(getattr(ctrl.robot, "name", "")),
+        setpoint_times=o.setpoint_times,
+        control_period=o.control_period,
+        form=str(getattr(ctrl, "form", "")),
+        nfev=loop.monitor.nfev,
+        wall_time=wall,
+        controller=ctrl,
+        xi=sig.xi,
+        tau_command=sig.commanded() if limited else None,
+        disturbance=sig.disturbance(),
+        plant_name=str(getattr(loop.plant.robot, "name", "")),
+        engine="pinocchio",
+        _deferred=sig.evaluate,
+        **_limit_reports(loop, sig),
     )

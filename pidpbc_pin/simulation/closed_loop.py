@@ -152,7 +152,7 @@ class ClosedLoop:
     def stop_event(self, t: float, x: np.ndarray) -> float:
         """Relative stop margin minus ``det_threshold``: positive while the law is defined."""
         n = self.n
-        margin = self.ctrl.stop_margin(x[:n], x[n:2 * n], self.xi_of(x))
+        margin = self.ctrl.stop_margin(x[:n], x[n : 2 * n], self.xi_of(x))
         return self.sign0 * float(margin) / self.scale0 - self.opts.det_threshold
 
     def norm_event(self, t: float, x: np.ndarray) -> float:
@@ -165,16 +165,16 @@ class ClosedLoop:
     def initial_state(self) -> np.ndarray:
         n, opts = self.n, self.opts
         x = np.zeros(self.dim)
-        x[:n], x[n:2 * n] = opts.q0, opts.v0
+        x[:n], x[n : 2 * n] = opts.q0, opts.v0
         if not self.sampled:
-            x[self.i_xi:self.i_aux] = opts.xi0
+            x[self.i_xi : self.i_aux] = opts.xi0
         if self.n_aux:
             aux0 = opts.ctrl.auxiliary_initial(opts.q0, opts.v0)
-            x[self.i_aux:self.i_w] = np.asarray(aux0, dtype=float).reshape(self.n_aux)
+            x[self.i_aux : self.i_w] = np.asarray(aux0, dtype=float).reshape(self.n_aux)
         return x
 
     def xi_of(self, x: np.ndarray) -> np.ndarray:
-        return self.held_xi if self.sampled else x[self.i_xi:self.i_aux]
+        return self.held_xi if self.sampled else x[self.i_xi : self.i_aux]
 
     def switch(self, seg: int, x: np.ndarray) -> None:
         """Set-point change to segment ``seg``: the controller state jumps (state_jump)."""
@@ -183,12 +183,13 @@ class ClosedLoop:
         if self.sampled:
             self.held_xi = xi
         else:
-            x[self.i_xi:self.i_aux] = xi
+            x[self.i_xi : self.i_aux] = xi
         self.ctrl, self.seg = new, seg
 
     # ------------------------------------------------------------------ controller
-    def control(self, c: Any, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray,
-                xi: np.ndarray) -> tuple[np.ndarray | None, Any]:
+    def control(
+        self, c: Any, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray, xi: np.ndarray
+    ) -> tuple[np.ndarray | None, Any]:
         """(tau, xi_dot); tau ``None``, flagged in the monitor, where the law is undefined."""
         try:
             if c is not self._law_of:
@@ -259,17 +260,15 @@ class ClosedLoop:
         if p.permutation is None:
             s = p.s
 
-            def acc_plain(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray
-                          ) -> np.ndarray:
+            def acc_plain(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
                 force[s:] = tau
                 return np.array(aba(model, data, q, v, force))
 
             return acc_plain
         inv, idx = p.permutation
-        act = idx[p.s:]  # where the actuated coordinates sit in Pinocchio's order
+        act = idx[p.s :]  # where the actuated coordinates sit in Pinocchio's order
 
-        def acc_permuted(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray
-                         ) -> np.ndarray:
+        def acc_permuted(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
             force[act] = tau
             return aba(model, data, q[inv], v[inv], force)[idx]
 
@@ -279,7 +278,7 @@ class ClosedLoop:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
         self.monitor.nfev += 1
         n = self.n
-        q, v = x[:n], x[n:2 * n]
+        q, v = x[:n], x[n : 2 * n]
         out = np.empty(self.dim)
         if not finite(x):
             self.monitor.flag_trial_state(t, x, self.dim)
@@ -291,17 +290,17 @@ class ClosedLoop:
             tau = self.held_tau
             xi = self.held_xi
         else:
-            xi = x[self.i_xi:self.i_aux]
+            xi = x[self.i_xi : self.i_aux]
             tau, xidot = self.control(c, t, x, q, v, xi)
             if tau is None:
                 out.fill(np.nan)
                 return out
             if self.k:
-                out[self.i_xi:self.i_aux] = xidot
+                out[self.i_xi : self.i_aux] = xidot
         out[:n] = v
-        out[n:2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
+        out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
         if self.n_aux:
-            out[self.i_aux:self.i_w] = c.auxiliary_rate(q, v, xi, xidot)
+            out[self.i_aux : self.i_w] = c.auxiliary_rate(q, v, xi, xidot)
         if self.opts.record_dissipation:
             out[self.i_w] = c.dissipation_rate(q, v, xi, xidot)
         if not finite(out):
@@ -318,7 +317,7 @@ class ClosedLoop:
             r.tau.append(self.held_tau)
         r.seg.append(self.seg)
         if self.n_aux:
-            r.aux.append(x[self.i_aux:self.i_w].copy())
+            r.aux.append(x[self.i_aux : self.i_w].copy())
         r.w.append(float(x[self.i_w]) if self.opts.record_dissipation else 0.0)
 
     def record_block(self, ts: np.ndarray, X: np.ndarray) -> None:
@@ -327,8 +326,8 @@ class ClosedLoop:
         r, n2, k = self.records, 2 * self.n, len(ts)
         r.t.extend(ts.tolist())
         r.x.extend(X[:, :n2])
-        r.xi.extend(X[:, self.i_xi:self.i_aux])
+        r.xi.extend(X[:, self.i_xi : self.i_aux])
         r.seg.extend([self.seg] * k)
         if self.n_aux:
-            r.aux.extend(X[:, self.i_aux:self.i_w])
+            r.aux.extend(X[:, self.i_aux : self.i_w])
         r.w.extend(X[:, self.i_w].tolist() if self.opts.record_dissipation else [0.0] * k)

@@ -30,8 +30,9 @@ def solver_class(method: str) -> Any:
     return getattr(si, method)
 
 
-def _event_root(ev: Callable[[float, np.ndarray], float], sol: Any, t_old: float,
-                t_new: float, gb: float) -> float:
+def _event_root(
+    ev: Callable[[float, np.ndarray], float], sol: Any, t_old: float, t_new: float, gb: float
+) -> float:
     from scipy.optimize import brentq
 
     if gb == 0:
@@ -42,8 +43,7 @@ def _event_root(ev: Callable[[float, np.ndarray], float], sol: Any, t_old: float
 def _failed(solver: Any, msg: Any, monitor: Monitor) -> Stop:
     y = np.array(solver.y, dtype=float)
     if monitor.recent(y.size) and monitor.bad_x is not None:
-        return Stop(monitor.bad_status, monitor.bad_t, monitor.bad_x, monitor.bad_what,
-                    solver.t, y)
+        return Stop(monitor.bad_status, monitor.bad_t, monitor.bad_x, monitor.bad_what, solver.t, y)
     return Stop("integration_failed", solver.t, y, str(msg))
 
 
@@ -78,8 +78,12 @@ def integrate(
         kw["max_step"] = opts["max_step"]
     if not np.all(np.isfinite(fun(t0, x0))):
         # non-finite at a point of the solution itself: nothing to retry
-        return (Stop(monitor.bad_status, t0, np.array(x0, dtype=float), monitor.bad_what),
-                t0, x0, None)
+        return (
+            Stop(monitor.bad_status, t0, np.array(x0, dtype=float), monitor.bad_what),
+            t0,
+            x0,
+            None,
+        )
     solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
     g_old = [ev(t0, x0) for ev in events]
     k_out = 0
@@ -99,8 +103,9 @@ def integrate(
         t_old, t_new = solver.t_old, solver.t
         y_new = solver.y
         if not np.all(np.isfinite(y_new)):
-            stop = Stop("nan", t_new, np.array(y_new, dtype=float), "the integrated state",
-                        t_old, None)
+            stop = Stop(
+                "nan", t_new, np.array(y_new, dtype=float), "the integrated state", t_old, None
+            )
             return stop, t_old, y_new, None
         # the dense output costs 3 more evaluations (DOP853): built only when needed
         sol = None
@@ -135,13 +140,20 @@ def integrate(
 
 def solver_options(loop: ClosedLoop) -> dict[str, Any]:
     o = loop.opts
-    return {"cls": solver_class(o.method), "method": o.method, "rtol": o.rtol, "atol": o.atol,
-            "max_step": o.max_step, "max_steps": o.max_steps,
-            "budget": [np.inf if o.max_steps is None else o.max_steps]}
+    return {
+        "cls": solver_class(o.method),
+        "method": o.method,
+        "rtol": o.rtol,
+        "atol": o.atol,
+        "max_step": o.max_step,
+        "max_steps": o.max_steps,
+        "budget": [np.inf if o.max_steps is None else o.max_steps],
+    }
 
 
-def run_continuous(loop: ClosedLoop, report: Callable[[float], None] | None
-                   ) -> tuple[Stop | None, np.ndarray]:
+def run_continuous(
+    loop: ClosedLoop, report: Callable[[float], None] | None
+) -> tuple[Stop | None, np.ndarray]:
     """Integrate the continuous closed loop over every set-point segment; returns
     (stop or None, final state)."""
     o = loop.opts
@@ -158,8 +170,9 @@ def run_continuous(loop: ClosedLoop, report: Callable[[float], None] | None
             loop.switch(seg, x)  # the left limit at ta ended the previous segment
         inner = grid[(grid > ta) & (grid < tb)]
         loop.record(ta, x)
-        stop, _, x, step = integrate(rhs, ta, x, tb, inner, events, opts, step, report,
-                                     loop.record_block, loop.monitor)
+        stop, _, x, step = integrate(
+            rhs, ta, x, tb, inner, events, opts, step, report, loop.record_block, loop.monitor
+        )
         if stop is not None:
             break
         loop.record(tb, x)

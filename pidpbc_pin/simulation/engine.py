@@ -49,11 +49,11 @@ def _message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
         return "success", f"reached t_final = {o.t_final:g} s"
     n = loop.n
     names = list(o.ctrl.robot.coordinate_names)
-    where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n:2 * n])}"
+    where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n : 2 * n])}"
     status = stop.status
     if status == "singular_gain" and not stop.detail:
         c = loop.ctrl
-        value = float(c.stop_margin(stop.x[:n], stop.x[n:2 * n], loop.xi_of(stop.x)))
+        value = float(c.stop_margin(stop.x[:n], stop.x[n : 2 * n], loop.xi_of(stop.x)))
         name = getattr(c, "stop_name", "the stop margin")
         reason = getattr(c, "stop_reason", "the control law becomes undefined")
         message = (
@@ -297,7 +297,6 @@ def simulate(
             + ", ".join(map(repr, ENGINES))
         )
     return runner(opts)
-
 
 
 def _run_mujoco(o: Options) -> Trajectory:

@@ -90,10 +90,10 @@ def _resolve_mesh(filename: str, dirs: tuple[str, ...]) -> str | None:
     """Absolute path of a URDF mesh reference, or None when no such file exists."""
     name = filename
     if name.startswith("file://"):
-        name = name[len("file://"):]
+        name = name[len("file://") :]
     candidates: list[str] = []
     if name.startswith("package://"):
-        rest = name[len("package://"):]
+        rest = name[len("package://") :]
         tail = rest.split("/", 1)[1] if "/" in rest else rest
         for d in dirs:
             candidates += [os.path.join(d, rest), os.path.join(d, tail)]
@@ -109,13 +109,18 @@ def _resolve_mesh(filename: str, dirs: tuple[str, ...]) -> str | None:
 
 def _inertia_tensor(el: ET.Element) -> np.ndarray:
     g = {k: float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-    return np.array([[g["ixx"], g["ixy"], g["ixz"]],
-                     [g["ixy"], g["iyy"], g["iyz"]],
-                     [g["ixz"], g["iyz"], g["izz"]]])
+    return np.array(
+        [
+            [g["ixx"], g["ixy"], g["ixz"]],
+            [g["ixy"], g["iyy"], g["iyz"]],
+            [g["ixz"], g["iyz"], g["izz"]],
+        ]
+    )
 
 
-def _floor_inertial(link: ET.Element, min_mass: float, min_inertia: float
-                    ) -> tuple[float, float] | None:
+def _floor_inertial(
+    link: ET.Element, min_mass: float, min_inertia: float
+) -> tuple[float, float] | None:
     """Raise the mass to min_mass and the smallest principal moment to min_inertia.
 
     The tensor gets :math:`(\\delta - \\lambda_{min})\\mathbb 1` added (same principal axes,
@@ -204,7 +209,8 @@ def _compile(mujoco: Any, prepared: _Prepared, source: str | None) -> Any:
         msg = " ".join(str(exc).split())
         found = re.search(r"Element name '([^']*)'", msg)
         raise URDFError(
-            f"MuJoCo rejected the URDF: {msg}", source,
+            f"MuJoCo rejected the URDF: {msg}",
+            source,
             link=found.group(1) if found else None,
         ) from exc
 
@@ -249,10 +255,12 @@ class MujocoPlant:
         mujoco = _import_mujoco()
         #: the mujoco module (imported when the plant is built)
         self.mj = mujoco
-        integrators = {"RK4": mujoco.mjtIntegrator.mjINT_RK4,
-                       "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-                       "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-                       "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+        integrators = {
+            "RK4": mujoco.mjtIntegrator.mjINT_RK4,
+            "Euler": mujoco.mjtIntegrator.mjINT_EULER,
+            "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+        }
         if integrator not in integrators:
             raise ConfigurationError(
                 f"integrator must be one of {', '.join(integrators)}, got {integrator!r}"
@@ -292,7 +300,7 @@ class MujocoPlant:
             m.dof_frictionloss[:] = 0.0
         self.data = mujoco.MjData(m)
         #: MuJoCo dof indices of the actuated coordinates, in the paper's order
-        self.actuated_dof = self.dof_index[robot.s:]
+        self.actuated_dof = self.dof_index[robot.s :]
         self._full = np.zeros((m.nv, m.nv))
         self.reset(np.zeros(robot.n))
 
@@ -302,20 +310,27 @@ class MujocoPlant:
         for name in robot.coordinate_names:
             jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
             if jid < 0:
-                raise URDFError(f"joint {name!r} is missing from the MuJoCo model",
-                                getattr(robot, "source", None), joint=name)
+                raise URDFError(
+                    f"joint {name!r} is missing from the MuJoCo model",
+                    getattr(robot, "source", None),
+                    joint=name,
+                )
             qadr.append(int(m.jnt_qposadr[jid]))
             dadr.append(int(m.jnt_dofadr[jid]))
         if m.nq != robot.n or m.nv != robot.n:
             raise URDFError(
                 f"the MuJoCo model has nq = {m.nq}, nv = {m.nv}; the robot has n = {robot.n} "
-                f"one-DOF joints {robot.coordinate_names}", getattr(robot, "source", None))
+                f"one-DOF joints {robot.coordinate_names}",
+                getattr(robot, "source", None),
+            )
         self.qpos_index = np.array(qadr, dtype=np.intp)
         self.dof_index = np.array(dadr, dtype=np.intp)
 
     def __repr__(self) -> str:
-        return (f"MujocoPlant({self.robot.name!r}, timestep={self.timestep:g} s, "
-                f"coordinates={list(self.robot.coordinate_names)})")
+        return (
+            f"MujocoPlant({self.robot.name!r}, timestep={self.timestep:g} s, "
+            f"coordinates={list(self.robot.coordinate_names)})"
+        )
 
     @property
     def timestep(self) -> float:
@@ -384,8 +399,9 @@ class MujocoPlant:
         n = self.robot.n
         d = self.data
         d.qpos[self.qpos_index] = _vector(q, n, "q", self.robot.coordinate_names)
-        d.qvel[self.dof_index] = (np.zeros(n) if v is None
-                                  else _vector(v, n, "v", self.robot.coordinate_names))
+        d.qvel[self.dof_index] = (
+            np.zeros(n) if v is None else _vector(v, n, "v", self.robot.coordinate_names)
+        )
         self.set_torque(np.zeros(self.robot.m) if tau is None else tau)
         self.mj.mj_forward(self.model, d)
 
@@ -492,7 +508,7 @@ class _MujocoRun:
             self.i += k
         n = self.loop.n
         x[:n] = d.qpos[plant.qpos_index]
-        x[n:2 * n] = d.qvel[plant.dof_index]
+        x[n : 2 * n] = d.qvel[plant.dof_index]
         self.check(t, x)
         if self.report is not None:
             self.report(t)
@@ -501,7 +517,7 @@ class _MujocoRun:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
         the engine's ticker, at the ticks where the law is evaluated)."""
         loop, n = self.loop, self.loop.n
-        xs = x[:2 * n]
+        xs = x[: 2 * n]
         bound = loop.opts.max_state_norm
         if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
             if not np.all(np.isfinite(xs)):
@@ -582,8 +598,7 @@ def run_mujoco(o: Any) -> Any:
         raise ConfigurationError("record_dissipation is not available with engine='mujoco'")
     _check_initial_law(o)
     substeps = max(1, math.ceil(o.period / o.max_step - 1e-9))
-    plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping,
-                        friction=False)
+    plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping, friction=False)
     plant.reset(o.q0, o.v0)
     loop = ClosedLoop(o)
     # MuJoCo integrates no auxiliary quadrature (PID-PBC's V_N along the motion): the
@@ -602,8 +617,7 @@ def run_mujoco(o: Any) -> Any:
     return _result(loop, run, status, message, wall)
 
 
-def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float
-            ) -> Any:
+def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float) -> Any:
     """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
     from .assemble import assemble
 
@@ -666,12 +680,22 @@ def simulate_mujoco(
     from .engine import simulate
 
     if isinstance(substeps, (bool, np.bool_)) or not (
-            isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        isinstance(substeps, (int, np.integer)) and substeps >= 1
+    ):
         raise ConfigurationError(f"substeps must be an integer >= 1, got {substeps!r}")
     if "max_step" in options or "engine" in options:
         raise ConfigurationError(
             "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
         )
     T = _positive(control_period, "control_period [s]")
-    return simulate(ctrl, q0, v0, t_final, setpoints, control_period=T,
-                    max_step=T / int(substeps), engine="mujoco", **options)
+    return simulate(
+        ctrl,
+        q0,
+        v0,
+        t_final,
+        setpoints,
+        control_period=T,
+        max_step=T / int(substeps),
+        engine="mujoco",
+        **options,
+    )

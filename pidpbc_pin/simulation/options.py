@@ -86,7 +86,7 @@ def fmt(x: Any) -> str:
 def shown(value: Any, width: int = 60) -> str:
     """``repr(value)`` cut to ``width`` characters (a 10**400 is 401 digits)."""
     text = repr(value)
-    return text if len(text) <= width else f"{text[:width - 5]}...{text[-2:]}"
+    return text if len(text) <= width else f"{text[: width - 5]}...{text[-2:]}"
 
 
 def number(name: str, value: Any, unit: str = "") -> float:
@@ -153,8 +153,9 @@ def _integer(name: str, value: Any, low: int, high: float, accepted: str = "") -
 def _positive(name: str, value: Any, unit: str = "") -> float:
     val = number(name, value, unit)
     if not (math.isfinite(val) and val > 0):
-        raise ConfigurationError(f"{name} must be finite and > 0{' ' + unit if unit else ''}, "
-                                 f"got {value!r}")
+        raise ConfigurationError(
+            f"{name} must be finite and > 0{' ' + unit if unit else ''}, got {value!r}"
+        )
     return val
 
 
@@ -207,8 +208,7 @@ def _grid(t_eval: Any, n_out: Any, t_final: float) -> np.ndarray:
         raise ConfigurationError("t_eval has non-finite entries")
     if grid.size and (grid.min() < 0 or grid.max() > t_final):
         raise ConfigurationError(
-            f"t_eval must lie in [0, t_final = {t_final:g}] s; got "
-            f"[{grid.min():g}, {grid.max():g}]"
+            f"t_eval must lie in [0, t_final = {t_final:g}] s; got [{grid.min():g}, {grid.max():g}]"
         )
     if np.any(np.diff(grid) <= 0):
         raise ConfigurationError("t_eval must be strictly increasing")
@@ -292,14 +292,14 @@ def _with_form(ctrl: Any, form: Any) -> Any:
         return ctrl
     if not callable(getattr(ctrl, "with_form", None)):
         raise ConfigurationError(
-            f"form={form!r} needs a controller with with_form(form); "
-            f"{type(ctrl).__name__} has none"
+            f"form={form!r} needs a controller with with_form(form); {type(ctrl).__name__} has none"
         )
     return ctrl.with_form(form)
 
 
-def _initial_state(ctrl: Any, q0: np.ndarray, v0: np.ndarray, xi0: Any, z1_0: Any,
-                   z2_0: Any) -> np.ndarray:
+def _initial_state(
+    ctrl: Any, q0: np.ndarray, v0: np.ndarray, xi0: Any, z1_0: Any, z2_0: Any
+) -> np.ndarray:
     k = int(ctrl.state_size)
     if xi0 is not None:
         if z1_0 is not None or z2_0 is not None:
@@ -309,9 +309,15 @@ def _initial_state(ctrl: Any, q0: np.ndarray, v0: np.ndarray, xi0: Any, z1_0: An
         xi = ctrl.initial_state(q0, v0)
     else:
         m = ctrl.robot.m  # z1 and z2 of the PID-PBC have m entries each
-        parts = {name: vector([val] if _ndim(val) == 0 and not isinstance(val, (str, bytes))
-                              else val, m, f"{name}_0")
-                 for name, val in (("z1", z1_0), ("z2", z2_0)) if val is not None}
+        parts = {
+            name: vector(
+                [val] if _ndim(val) == 0 and not isinstance(val, (str, bytes)) else val,
+                m,
+                f"{name}_0",
+            )
+            for name, val in (("z1", z1_0), ("z2", z2_0))
+            if val is not None
+        }
         try:
             xi = ctrl.initial_state(q0, v0, **parts)
         except TypeError as exc:
@@ -328,8 +334,9 @@ def _initial_state(ctrl: Any, q0: np.ndarray, v0: np.ndarray, xi0: Any, z1_0: An
     return xi.copy()
 
 
-def _scalar_options(method: Any, rtol: Any, atol: Any, det_threshold: Any,
-                    max_state_norm: Any, max_steps: Any) -> dict[str, Any]:
+def _scalar_options(
+    method: Any, rtol: Any, atol: Any, det_threshold: Any, max_state_norm: Any, max_steps: Any
+) -> dict[str, Any]:
     if method not in METHODS:
         raise ConfigurationError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
     out: dict[str, Any] = {"method": method}
@@ -344,8 +351,7 @@ def _scalar_options(method: Any, rtol: Any, atol: Any, det_threshold: Any,
         raise ConfigurationError(f"max_state_norm must be > 0, got {max_state_norm!r}")
     out["max_state_norm"] = bound
     if max_steps is not None:
-        max_steps = _integer("max_steps", max_steps, 1, math.inf,
-                             "a positive integer or None")
+        max_steps = _integer("max_steps", max_steps, 1, math.inf, "a positive integer or None")
     out["max_steps"] = max_steps
     return out
 
@@ -356,8 +362,9 @@ def _flag(name: str, value: Any) -> bool:
     return bool(value)
 
 
-def make_options(ctrl: Any, q0: Any, v0: Any, t_final: Any, setpoints: Any,
-                 kw: dict[str, Any]) -> Options:
+def make_options(
+    ctrl: Any, q0: Any, v0: Any, t_final: Any, setpoints: Any, kw: dict[str, Any]
+) -> Options:
     """Validate the arguments of :func:`~pidpbc_pin.simulate` (``kw``: its keywords)."""
     from .plant import plant_options
 
@@ -368,8 +375,14 @@ def make_options(ctrl: Any, q0: Any, v0: Any, t_final: Any, setpoints: Any,
     q0 = vector(q0, robot.n, "q0", names)
     v0 = np.zeros(robot.n) if v0 is None else vector(v0, robot.n, "v0", names)
     tf, period, step = _time_options(t_final, kw["control_period"], kw["max_step"])
-    scalars = _scalar_options(kw["method"], kw["rtol"], kw["atol"], kw["det_threshold"],
-                              kw["max_state_norm"], kw["max_steps"])
+    scalars = _scalar_options(
+        kw["method"],
+        kw["rtol"],
+        kw["atol"],
+        kw["det_threshold"],
+        kw["max_state_norm"],
+        kw["max_steps"],
+    )
     progress = kw["progress"]
     if progress is not None and not callable(progress):
         raise ConfigurationError(
@@ -386,9 +399,19 @@ def make_options(ctrl: Any, q0: Any, v0: Any, t_final: Any, setpoints: Any,
     controllers = _controllers(ctrl, schedule)
     plant = plant_options(robot, kw, period)
     return Options(
-        ctrl=ctrl, controllers=controllers,
-        bounds=(0.0, *(ts for ts, _ in schedule), tf), q0=q0, v0=v0, xi0=xi0, t_final=tf,
-        grid=grid, period=period, max_step=step, progress=progress,
+        ctrl=ctrl,
+        controllers=controllers,
+        bounds=(0.0, *(ts for ts, _ in schedule), tf),
+        q0=q0,
+        v0=v0,
+        xi0=xi0,
+        t_final=tf,
+        grid=grid,
+        period=period,
+        max_step=step,
+        progress=progress,
         record_dissipation=_flag("record_dissipation", kw["record_dissipation"]),
-        engine=engine, **scalars, **plant,
+        engine=engine,
+        **scalars,
+        **plant,
     )

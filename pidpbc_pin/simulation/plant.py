@@ -30,8 +30,7 @@ __all__ = ["Plant", "plant_options"]
 
 
 def _check_same_joints(nominal: Any, plant: Any) -> None:
-    for name in ("n", "s", "m", "coordinate_names", "joint_kinds",
-                 "generalized_forward_dynamics"):
+    for name in ("n", "s", "m", "coordinate_names", "joint_kinds", "generalized_forward_dynamics"):
         if not hasattr(plant, name):
             raise ConfigurationError(
                 f"plant must be a pidpbc_pin.Robot, got {type(plant).__name__}"
@@ -40,8 +39,8 @@ def _check_same_joints(nominal: Any, plant: Any) -> None:
     if a != b or nominal.s != plant.s:
         raise ConfigurationError(
             f"plant {plant.name!r} has coordinates {list(b)} (actuated "
-            f"{list(b[plant.s:])}); the controller's model {nominal.name!r} has {list(a)} "
-            f"(actuated {list(a[nominal.s:])}): they must be the same joints in the same order"
+            f"{list(b[plant.s :])}); the controller's model {nominal.name!r} has {list(a)} "
+            f"(actuated {list(a[nominal.s :])}): they must be the same joints in the same order"
         )
     diff = [
         f"{j}: {ka} vs {kb}"
@@ -111,8 +110,11 @@ def _torque_limits(value: Any, plant: Any) -> np.ndarray | None:
                 f"torque_limits must be None, 'urdf' or {m} limits > 0, got {value!r}"
             )
         lim = np.asarray(plant.effort_limits, dtype=float)[s:]
-        bad = [j for j, x in zip(plant.coordinate_names[s:], lim, strict=True)
-               if not (np.isfinite(x) and x > 0)]
+        bad = [
+            j
+            for j, x in zip(plant.coordinate_names[s:], lim, strict=True)
+            if not (np.isfinite(x) and x > 0)
+        ]
         if bad:
             raise ConfigurationError(
                 f"torque_limits='urdf': the URDF of {plant.name!r} gives no finite effort limit "
@@ -145,8 +147,9 @@ def plant_options(nominal: Any, kw: dict[str, Any], period: float) -> dict[str, 
     elif plant is not nominal:
         _check_same_joints(nominal, plant)
     seed = kw["seed"]
-    if seed is not None and (isinstance(seed, (bool, np.bool_))
-                             or not isinstance(seed, (int, np.integer)) or seed < 0):
+    if seed is not None and (
+        isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0
+    ):
         raise ConfigurationError(f"seed must be an integer >= 0 or None, got {seed!r}")
     damping = kw["damping"]
     if not isinstance(damping, (bool, np.bool_)):
@@ -171,8 +174,9 @@ class Plant:
         torque_limits: (m,) limits [N] or [N m] of the actuated forces, or ``None``.
     """
 
-    def __init__(self, robot: Any, damping: bool, disturbance: Any,
-                 torque_limits: np.ndarray | None) -> None:
+    def __init__(
+        self, robot: Any, damping: bool, disturbance: Any, torque_limits: np.ndarray | None
+    ) -> None:
         self.robot = robot
         self.n, self.s, self.m = robot.n, robot.s, robot.m
         D = np.asarray(robot.damping_coefficients, dtype=float) if damping else None
@@ -206,11 +210,11 @@ class Plant:
     def acceleration(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """qdd (n,) under the applied actuated force ``tau`` (already saturated)."""
         gen = self._gen
-        gen[self.s:] = tau
+        gen[self.s :] = tau
         if self.disturbance_constant is not None:
-            gen[self.s:] += self.disturbance_constant
+            gen[self.s :] += self.disturbance_constant
         elif self.disturbance_function is not None:
-            gen[self.s:] += self.disturbance(t)
+            gen[self.s :] += self.disturbance(t)
         force = gen if self.D is None else gen - self.D * v
         if not self.direct_aba:
             return self._fd(q, v, force)

@@ -164,8 +164,13 @@ class SupportsDiagnostics(Protocol):
     """
 
     def diagnostics(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, tau: np.ndarray,
-        aux: np.ndarray | None, period: float,
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        tau: np.ndarray,
+        aux: np.ndarray | None,
+        period: float,
     ) -> dict[str, np.ndarray]:
         """Signals at the samples (rows); ``period`` is the control period (0: continuous)."""
         ...
@@ -209,9 +214,7 @@ def check_controller(ctrl: Any, what: str = "ctrl") -> None:
             )
     size = ctrl.state_size
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 0:
-        raise ConfigurationError(
-            f"{what}.state_size must be an integer >= 0, got {size!r}"
-        )
+        raise ConfigurationError(f"{what}.state_size must be an integer >= 0, got {size!r}")
     robot = ctrl.robot
     for name in ("n", "s", "m", "coordinate_names"):
         if not hasattr(robot, name):

@@ -59,7 +59,7 @@ class _Ticker:
 
     def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.loop.n
-        q, v = x[:n].copy(), x[n:2 * n].copy()
+        q, v = x[:n].copy(), x[n : 2 * n].copy()
         if self.rng is not None:
             assert self.noise is not None
             e = self.rng.normal(0.0, 1.0, 2 * n) * self.noise
@@ -73,7 +73,8 @@ class _Ticker:
             # the measured (q, v) are fresh finite float64 copies: the unchecked update applies
             self._update_of = c
             self._update = getattr(c, "sampled_update_unchecked", None) or getattr(
-                c, "sampled_update", None)
+                c, "sampled_update", None
+            )
         update = self._update
         if update is not None:
             tau, xi, loop.memory = update(q, v, loop.held_xi, self.T, loop.memory)
@@ -136,8 +137,14 @@ class _FixedStep:
     def _fast_applies(self) -> bool:
         loop = self.loop
         p = loop.plant
-        return (p.direct_aba and p.D is None and p.disturbance_function is None and loop.n_aux == 0
-                and not loop.opts.record_dissipation and loop.dim == 2 * loop.n)
+        return (
+            p.direct_aba
+            and p.D is None
+            and p.disturbance_function is None
+            and loop.n_aux == 0
+            and not loop.opts.record_dissipation
+            and loop.dim == 2 * loop.n
+        )
 
     def hold(self, tau: np.ndarray) -> None:
         """The torque held over the next tick: with a constant generalised force over the
@@ -148,9 +155,9 @@ class _FixedStep:
             return
         p = self.loop.plant
         gen = self._gen
-        gen[p.s:] = tau if p.limits is None else p.saturate(tau)
+        gen[p.s :] = tau if p.limits is None else p.saturate(tau)
         if p.disturbance_constant is not None:
-            gen[p.s:] += p.disturbance_constant
+            gen[p.s :] += p.disturbance_constant
         self._force = gen.copy() if p.permutation is None else gen[p.permutation[0]]
         if self.fast is None:
             self.fast = self._make_fast()
@@ -180,8 +187,7 @@ class _FixedStep:
             monitor.nfev += 4
             qn = q + h6 * (v + 2.0 * (v2 + v3) + v4)
             vn = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-            return np.concatenate((qn, vn)) if inv is None else np.concatenate((qn[idx],
-                                                                                 vn[idx]))
+            return np.concatenate((qn, vn)) if inv is None else np.concatenate((qn[idx], vn[idx]))
 
         return fast
 
@@ -259,17 +265,20 @@ class _FixedStep:
         what = mon.bad_what or "the integrated state"
         return Stop(mon.bad_status, mon.bad_t, bad_x, what, ta, xa.copy())
 
-    def integrate(self, t0: float, x: np.ndarray, t1: float, t_out: np.ndarray
-                  ) -> tuple[Stop | None, np.ndarray]:
+    def integrate(
+        self, t0: float, x: np.ndarray, t1: float, t_out: np.ndarray
+    ) -> tuple[Stop | None, np.ndarray]:
         """From t0 to t1 (one tick interval), emitting the samples t_out in (t0, t1)."""
         n_steps = max(1, math.ceil((t1 - t0) / self.h - 1e-9))
         h = (t1 - t0) / n_steps
         k_out = 0
         for j in range(n_steps):
             if self.budget <= 0:
-                detail = (f"the step budget max_steps = {self.max_steps} is exhausted (the "
-                          "closed loop needs ever smaller steps: very fast or nearly singular "
-                          "motion)")
+                detail = (
+                    f"the step budget max_steps = {self.max_steps} is exhausted (the "
+                    "closed loop needs ever smaller steps: very fast or nearly singular "
+                    "motion)"
+                )
                 return Stop("integration_failed", t0 + j * h, x.copy(), detail), x
             self.budget -= 1
             ta = t0 + j * h
@@ -291,8 +300,9 @@ class _FixedStep:
         return None, x
 
 
-def run_sampled(loop: ClosedLoop, report: Callable[[float], None] | None
-                ) -> tuple[Stop | None, np.ndarray]:
+def run_sampled(
+    loop: ClosedLoop, report: Callable[[float], None] | None
+) -> tuple[Stop | None, np.ndarray]:
     """Integrate the sampled-data closed loop; returns (stop or None, final state)."""
     o = loop.opts
     x = loop.initial_state()

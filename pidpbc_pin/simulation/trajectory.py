@@ -80,8 +80,9 @@ def limit_report(signal: np.ndarray, limits: np.ndarray, unit: str) -> LimitRepo
         ratio = np.where(finite, signal / np.where(finite, limits, 1.0), 0.0)
     over_rows = ratio > 1.0
     peak = ratio.max(axis=0) if len(ratio) else np.zeros(limits.shape)
-    return LimitReport(limits.copy(), int(np.any(over_rows, axis=1).sum()), peak,
-                       over_rows.sum(axis=0), unit)
+    return LimitReport(
+        limits.copy(), int(np.any(over_rows, axis=1).sum()), peak, over_rows.sum(axis=0), unit
+    )
 
 
 @dataclass(repr=False, eq=False)
@@ -176,11 +177,42 @@ class Trajectory:
     engine: str = "pinocchio"
     _deferred: Callable[[str], dict[str, Any]] | None = field(default=None, compare=False)
 
-    _ARRAYS = ("t", "q", "v", "qdd", "tau", "u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U",
-               "q_star", "dissipation", "xi", "tau_command", "disturbance")
-    _META = ("status", "message", "coordinate_names", "robot_name", "setpoint_times",
-             "control_period", "form", "nfev", "wall_time", "controller", "torque_saturation",
-             "velocity_limit", "plant_name", "engine")
+    _ARRAYS = (
+        "t",
+        "q",
+        "v",
+        "qdd",
+        "tau",
+        "u",
+        "z1",
+        "z2",
+        "y_d",
+        "K",
+        "det_K",
+        "H_d",
+        "U",
+        "q_star",
+        "dissipation",
+        "xi",
+        "tau_command",
+        "disturbance",
+    )
+    _META = (
+        "status",
+        "message",
+        "coordinate_names",
+        "robot_name",
+        "setpoint_times",
+        "control_period",
+        "form",
+        "nfev",
+        "wall_time",
+        "controller",
+        "torque_saturation",
+        "velocity_limit",
+        "plant_name",
+        "engine",
+    )
 
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
@@ -473,13 +505,20 @@ class Trajectory:
     def columns(self) -> dict[str, np.ndarray]:
         """Flat named columns (the layout of :meth:`to_csv`)."""
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q.shape[1]))
-        act = names[len(names) - self.tau.shape[1]:]
+        act = names[len(names) - self.tau.shape[1] :]
         cols: dict[str, np.ndarray] = {"t": self.t}
         for key, arr, labels in (
-            ("q", self.q, names), ("v", self.v, names), ("qdd", self.qdd, names),
-            ("q_star", self.q_star, names), ("tau", self.tau, act), ("u", self.u, act),
-            ("z1", self.z1, act), ("z2", self.z2, act), ("y_d", self.y_d, act),
-            ("tau_command", self.tau_command, act), ("disturbance", self.disturbance, act),
+            ("q", self.q, names),
+            ("v", self.v, names),
+            ("qdd", self.qdd, names),
+            ("q_star", self.q_star, names),
+            ("tau", self.tau, act),
+            ("u", self.u, act),
+            ("z1", self.z1, act),
+            ("z2", self.z2, act),
+            ("y_d", self.y_d, act),
+            ("tau_command", self.tau_command, act),
+            ("disturbance", self.disturbance, act),
         ):
             if arr is None:
                 continue
@@ -517,8 +556,22 @@ class Trajectory:
 
 
 #: Members every file of :meth:`Trajectory.save_npz` holds.
-_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", "status", "message", "coordinate_names",
-                 "robot_name", "setpoint_times", "control_period", "form", "nfev", "wall_time")
+_NPZ_REQUIRED = (
+    "t",
+    "q",
+    "v",
+    "tau",
+    "q_star",
+    "status",
+    "message",
+    "coordinate_names",
+    "robot_name",
+    "setpoint_times",
+    "control_period",
+    "form",
+    "nfev",
+    "wall_time",
+)
 
 
 def _check_npz_shapes(kw: dict[str, Any], fail: Callable[[str], Exception]) -> None:
@@ -530,7 +583,9 @@ def _check_npz_shapes(kw: dict[str, Any], fail: Callable[[str], Exception]) -> N
         if arr is None or name == "t":
             continue
         if arr.dtype.kind not in "fiub" or arr.ndim == 0 or arr.shape[0] != t.shape[0]:
-            raise fail(f"member {name!r} has shape {arr.shape} and dtype {arr.dtype}; "
-                       f"expected {t.shape[0]} rows of numbers")
+            raise fail(
+                f"member {name!r} has shape {arr.shape} and dtype {arr.dtype}; "
+                f"expected {t.shape[0]} rows of numbers"
+            )
         if name in ("v", "qdd", "q_star") and arr.shape != q.shape:
             raise fail(f"member {name!r} has shape {arr.shape}; expected {q.shape}")

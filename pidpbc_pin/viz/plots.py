@@ -856,8 +856,12 @@ def _check_dpi(dpi: Any) -> float:
 
 
 # --------------------------------------------------------------------------- basin maps
-_BASIN_STYLE = {"converged": ("o", "tab:green"), "unsettled": ("^", "tab:olive"),
-                "diverged": ("x", "tab:red"), "stopped": ("s", "tab:orange")}
+_BASIN_STYLE = {
+    "converged": ("o", "tab:green"),
+    "unsettled": ("^", "tab:olive"),
+    "diverged": ("x", "tab:red"),
+    "stopped": ("s", "tab:orange"),
+}
 _OTHER_COLOURS = ("tab:blue", "tab:purple", "tab:brown", "tab:gray")
 
 
@@ -892,8 +896,9 @@ def _region_slice(region: Any, basin: Any, resolution: int) -> tuple[list[np.nda
     return spans, inside
 
 
-def _draw_basin_2d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str],
-                   region: Any, resolution: int) -> None:
+def _draw_basin_2d(
+    ax: Any, basin: Any, others: Sequence[Any], labels: list[str], region: Any, resolution: int
+) -> None:
     X, Y = basin.values
     grid = basin.grid()
     xx, yy = np.meshgrid(X, Y, indexing="ij")
@@ -903,8 +908,14 @@ def _draw_basin_2d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str]
         sel = grid == k
         if np.any(sel):
             marker, colour = _BASIN_STYLE[name]
-            ax.scatter(xx[sel], yy[sel], marker=marker, c=colour, s=22,
-                       label=f"{labels[0]}: {name} ({int(sel.sum())})")
+            ax.scatter(
+                xx[sel],
+                yy[sel],
+                marker=marker,
+                c=colour,
+                s=22,
+                label=f"{labels[0]}: {name} ({int(sel.sum())})",
+            )
     for j, other in enumerate(others):
         colour = _OTHER_COLOURS[j % len(_OTHER_COLOURS)]
         ox, oy = np.meshgrid(*other.values, indexing="ij")
@@ -914,24 +925,25 @@ def _draw_basin_2d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str]
             what = "boundary of its converged points"
         else:
             what = "converged everywhere" if z.mean() == 1.0 else "converged nowhere"
-        ax.plot([], [], color=colour, lw=2.0,
-                label=f"{labels[j + 1]}: {what} ({other.fraction:.0%})")
+        ax.plot(
+            [], [], color=colour, lw=2.0, label=f"{labels[j + 1]}: {what} ({other.fraction:.0%})"
+        )
     if region is not None:
         spans, inside = _region_slice(region, basin, resolution)
         rx, ry = np.meshgrid(*spans, indexing="ij")
         if inside.any():
-            ax.contourf(rx, ry, inside.astype(float), levels=[0.5, 1.5], colors=["k"],
-                        alpha=0.15)
-            ax.contour(rx, ry, inside.astype(float), levels=[0.5], colors=["k"],
-                       linestyles="--")
-        ax.plot([], [], "k--",
-                label=f"certified region at rest ({inside.mean():.0%} of this slice)")
+            ax.contourf(rx, ry, inside.astype(float), levels=[0.5, 1.5], colors=["k"], alpha=0.15)
+            ax.contour(rx, ry, inside.astype(float), levels=[0.5], colors=["k"], linestyles="--")
+        ax.plot(
+            [], [], "k--", label=f"certified region at rest ({inside.mean():.0%} of this slice)"
+        )
     ax.set_xlabel(basin.axes[0])
     ax.set_ylabel(basin.axes[1])
 
 
-def _draw_basin_1d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str],
-                   region: Any, resolution: int) -> None:
+def _draw_basin_1d(
+    ax: Any, basin: Any, others: Sequence[Any], labels: list[str], region: Any, resolution: int
+) -> None:
     from ..analysis.basin import BASIN_OUTCOMES
 
     maps = [basin, *others]
@@ -942,13 +954,26 @@ def _draw_basin_1d(ax: Any, basin: Any, others: Sequence[Any], labels: list[str]
             sel = grid == k
             if np.any(sel):
                 marker, colour = _BASIN_STYLE[name]
-                ax.scatter(x[sel], np.full(int(sel.sum()), row), marker=marker, c=colour,
-                           s=22, label=name if row == 0 else None)
+                ax.scatter(
+                    x[sel],
+                    np.full(int(sel.sum()), row),
+                    marker=marker,
+                    c=colour,
+                    s=22,
+                    label=name if row == 0 else None,
+                )
     if region is not None:
         spans, inside = _region_slice(region, basin, resolution)
         x = spans[0]
-        ax.fill_between(x, -0.4, len(maps) - 0.6, where=inside, color="k", alpha=0.12,
-                        label=f"certified region at rest ({inside.mean():.0%})")
+        ax.fill_between(
+            x,
+            -0.4,
+            len(maps) - 0.6,
+            where=inside,
+            color="k",
+            alpha=0.12,
+            label=f"certified region at rest ({inside.mean():.0%})",
+        )
     ax.set_yticks(range(len(maps)), labels)
     ax.set_ylim(-0.6, len(maps) - 0.4)
     ax.set_xlabel(basin.axes[0])
@@ -1000,22 +1025,25 @@ def plot_basin(
             )
     if region is not None and not callable(getattr(region, "contains", None)):
         raise ConfigurationError(f"region must be a RegionEstimate, got {region!r:.60}")
-    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) or not (
-        2 <= resolution <= 400
+    if (
+        isinstance(resolution, bool)
+        or not isinstance(resolution, (int, np.integer))
+        or not (2 <= resolution <= 400)
     ):
         raise ConfigurationError(f"resolution must be an integer in [2, 400], got {resolution!r}")
     names = [basin.controller] + [o.controller for o in others]
     if labels is not None:
-        if not isinstance(labels, (list, tuple)) or len(labels) != len(names) or not all(
-            isinstance(x, str) for x in labels
+        if (
+            not isinstance(labels, (list, tuple))
+            or len(labels) != len(names)
+            or not all(isinstance(x, str) for x in labels)
         ):
             raise ConfigurationError(
                 f"labels must be {len(names)} strings (basin, then each of others), got "
                 f"{labels!r:.80}"
             )
         names = list(labels)
-    if ax is not None and not (callable(getattr(ax, "scatter", None))
-                               and hasattr(ax, "figure")):
+    if ax is not None and not (callable(getattr(ax, "scatter", None)) and hasattr(ax, "figure")):
         raise ConfigurationError(f"ax must be matplotlib Axes or None, got {ax!r:.60}")
     fig = None
     if ax is None:
@@ -1023,7 +1051,9 @@ def plot_basin(
         ax = fig.add_subplot()
     draw = _draw_basin_2d if len(basin.axes) == 2 else _draw_basin_1d
     draw(ax, basin, others, names, region, int(resolution))
-    ax.set_title(f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}",
-                 fontsize="medium")
+    ax.set_title(
+        f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}",
+        fontsize="medium",
+    )
     ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2)
     return fig if fig is not None else ax.figure
