@@ -26,6 +26,7 @@ serves, with a warning). The NumPy functions
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -40,6 +41,12 @@ __all__ = [
     "torque_exact_compiled",
     "torque_exact_numpy",
 ]
+
+# Bound by _load_compiled on the first read of either (through __getattr__): whether Numba's
+# kernel loaded, and that kernel, (M_upper, C, g, spring_grad, idx, v, z1, params, gains) ->
+# (tau, det K, y_d), or None without Numba.
+HAVE_NUMBA: bool
+torque_exact_compiled: Callable[..., tuple[np.ndarray, float, np.ndarray]] | None
 
 
 def gain_numpy(

@@ -690,7 +690,9 @@ def visual_xml(xml: str, dirs: Sequence[str], source: str, replace_all: bool = F
     for link in root.findall("link"):
         for visual in link.findall("visual"):
             geom = visual.find("geometry")
-            mesh = geom.find("mesh") if geom is not None else None
+            if geom is None:
+                continue
+            mesh = geom.find("mesh")
             if mesh is None:
                 continue
             filename = mesh.get("filename", "")

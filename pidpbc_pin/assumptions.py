@@ -261,13 +261,26 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
     return out
 
 
-def _sample(robot: Robot, Q: np.ndarray, ell: np.ndarray) -> tuple[np.ndarray, ...]:
+def _sample(
+    robot: Robot, Q: np.ndarray, ell: np.ndarray
+) -> tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray | None,
+    np.ndarray | None,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+]:
     """Pinocchio's quantities on a chunk of samples Q (B, n), checked finite: M, the squared
     scaled norms of dM/dq_k (actuated k) and dm_aa/dq_k, the A6 slices of dM/dq (s > 1,
     else None), the Hessians of V at q, (q_u, 0) and (0, q_a), grad V at (q_u, 0)."""
     B, n = Q.shape
     s, m = robot.s, robot.m
-    D_au = D_aau = None
+    D_au: np.ndarray | None = None
+    D_aau: np.ndarray | None = None
     L2 = ell[:, None] * ell[None, :]
     W = L2 * L2  # weights of the squared entries of dM/dq_k in |Lambda dM/dq_k Lambda|_F^2
     Waa = W[s:, s:]
@@ -297,7 +310,7 @@ def _sample(robot: Robot, Q: np.ndarray, ell: np.ndarray) -> tuple[np.ndarray, .
         sq_M[b] = np.einsum("ij,ijk,ijk->k", W, Dk, Dk)
         Dr = D[s:, s:, :]
         sq_maa[b] = np.einsum("ij,ijk,ijk->k", Waa, Dr, Dr)
-        if s > 1:
+        if D_au is not None and D_aau is not None:  # s > 1
             D_au[b] = D[s:, :s, :s]
             D_aau[b] = D[s:, s:, :s]
         # Free the (n, n, n) tensor before the next sample allocates one: reusing the block
@@ -316,7 +329,7 @@ def _sample(robot: Robot, Q: np.ndarray, ell: np.ndarray) -> tuple[np.ndarray, .
         & np.isfinite(Ha0).all(axis=(1, 2))
         & np.isfinite(gu0).all(axis=1)
     )
-    if s > 1:
+    if D_au is not None and D_aau is not None:  # s > 1
         finite &= np.isfinite(D_au).all(axis=(1, 2, 3)) & np.isfinite(D_aau).all(axis=(1, 2, 3))
     if not np.all(finite):
         bad = int(np.flatnonzero(~finite)[0])
@@ -361,7 +374,7 @@ def _evaluate(robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float) -> _Metri
     maa = Ms[:, s:, s:]
     mau = Ms[:, s:, :s]
     # A6: J[b, i, j, k] = d Gam~_ij / d q~_uk = m_aa^-1 (dm_au/dq_k - dm_aa/dq_k Gam).
-    if s > 1:
+    if D_au is not None and D_aau is not None:  # s > 1
         la, lu = ell[s:], ell[:s]
         D_au = D_au * (la[:, None, None] * lu[None, :, None] * lu[None, None, :])
         D_aau = D_aau * (la[:, None, None] * la[None, :, None] * lu[None, None, :])

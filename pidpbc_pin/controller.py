@@ -895,7 +895,9 @@ class PIDPBC:
             )
         if self.derivative == "filtered":
             if z2 is None:
-                parts.append(self.initial_filter_state(q0, v0))
+                z2_0 = self.initial_filter_state(q0, v0)
+                assert z2_0 is not None  # the filtered derivative has a filter state
+                parts.append(z2_0)
             else:
                 parts.append(robot.check_vector(np.atleast_1d(np.asarray(z2, float)), "z2_0", m))
         elif z2 is not None:
@@ -948,13 +950,13 @@ class PIDPBC:
         kernel = _kernels.torque_exact_compiled
         if kernel is None or robot.has_continuous_joints or robot.has_springs:
 
-            def law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> Any:
+            def numpy_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> Any:
                 tau, detK, yd = self._torque_exact(q, v, xi)
                 self.check_det(q, detK)
                 self._last_det = (q.copy(), detK)
                 return tau, yd
 
-            return law
+            return numpy_law
         model, data, idx, zero = robot.model, robot.data, robot.velocity_index, self._zero_n
         inv = robot.tangent_index
         params, gains, floor = self._kparams, self._kgains, self._det_floor
@@ -1082,9 +1084,9 @@ class PIDPBC:
         gives :math:`y_{d,k}` (independent of z1), the second tau at Tustin's updated z1.
         ``None`` where that path does not apply (no Numba, springs, nq != nv, a subclass
         overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
-        law = self.__dict__.get("_sampled_fast", False)
-        if law is not False:
-            return law
+        cached = self.__dict__.get("_sampled_fast", False)
+        if cached is not False:
+            return cached
         robot = self.robot
         kernel = _kernels.torque_exact_compiled
         if (

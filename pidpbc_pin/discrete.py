@@ -462,9 +462,9 @@ class DiscretePIDPBC:
         c = self._ctrl
         Mu, C, gp, spring = terms
         params, gains = c.kernel_parameters
-        return _kernels.torque_exact_compiled(
-            Mu, C, gp, spring, c.robot.velocity_index, v, z1, params, gains
-        )
+        kernel = _kernels.torque_exact_compiled
+        assert kernel is not None  # the fast path (self._fast) runs on the compiled kernel
+        return kernel(Mu, C, gp, spring, c.robot.velocity_index, v, z1, params, gains)
 
     def _law(
         self,

@@ -821,7 +821,7 @@ class Robot:
             lo, hi = self.default_domain()
             rng = np.random.default_rng(0)
             vals = [
-                np.linalg.norm(self.potential_gradient(rng.uniform(lo, hi)))
+                float(np.linalg.norm(self.potential_gradient(rng.uniform(lo, hi))))
                 for _ in range(GRADIENT_SCALE_SAMPLES)
             ]
             scale = self.__dict__["_gradient_scale"] = max(max(vals), GRADIENT_SCALE_FLOOR)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import Any, overload
 
 import numpy as np
 
@@ -171,7 +171,11 @@ def seed(value: Any, name: str = "seed") -> int:
     return int(value)
 
 
-def tolerance(value: Any, name: str, default: float) -> float:
+@overload
+def tolerance(value: Any, name: str, default: float) -> float: ...
+@overload
+def tolerance(value: Any, name: str, default: None) -> float | None: ...
+def tolerance(value: Any, name: str, default: float | None) -> float | None:
     """A relative tolerance: ``None`` (then ``default``) or a real number in (0, 1)."""
     if value is None:
         return default

@@ -25,7 +25,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -203,20 +203,23 @@ def mismatched_plants(robot: Any, error: float) -> list[tuple[str, Any]]:
     out = []
     name = getattr(robot, "name", None)
     bundled = (
-        name in MODELS
+        name
+        if isinstance(name, str)
+        and name in MODELS
         and robot.urdf_xml is not None
         and robot.urdf_xml == urdf_path(name).read_text(encoding="utf-8")
+        else None
     )
     for factor in (1.0 - error, 1.0 + error):
         label = f"model x{factor:g}"
-        if bundled:
-            spec = MODELS[name]
+        if bundled is not None:
+            spec = MODELS[bundled]
             params = {
-                f.name: f.default * factor
+                f.name: cast(float, f.default) * factor
                 for f in fields(spec.params_type)
                 if "mass" in f.name or ("length" in f.name and "half" not in f.name)
             }
-            out.append((label, load_model(name, **params)))
+            out.append((label, load_model(bundled, **params)))
             continue
         if robot.urdf_xml is None:
             raise ConfigurationError(
@@ -461,6 +464,7 @@ def _nominal(ctrl: Any, sc: Scenarios) -> dict[str, Any]:
             "nominal_converged": 0,
             "nominal_runs": len(ok),
         }
+    assert runs.trajectories is not None  # keep_trajectories=True
     trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g]
     return {
         "settling_time": float(np.max(runs.settling_time[good])),
@@ -660,6 +664,7 @@ def compare(
                 f"{names}: compare controllers of one robot"
             )
         names = tuple(robot.coordinate_names)
+    assert names is not None  # controllers is not empty
     if scenarios.q0.shape[1] != len(names):
         raise ConfigurationError(
             f"Scenarios.q0 has {scenarios.q0.shape[1]} coordinates; the robot has "

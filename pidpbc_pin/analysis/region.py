@@ -217,6 +217,7 @@ class RegionEstimate:
         lo, hi = self.domain
         if np.any(q < lo) or np.any(q > hi):
             return False
+        assert self._member is not None  # checked in __post_init__
         return bool(self._member(q, v))
 
     def sample(self, count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -229,7 +230,9 @@ class RegionEstimate:
         rng = np.random.default_rng(validation.seed(seed))
         if self.empty:
             raise ConfigurationError("the certified region is empty: nothing to sample")
-        qs, vs = [], []
+        assert self._draw is not None  # checked in __post_init__
+        qs: list[np.ndarray] = []
+        vs: list[np.ndarray] = []
         tries = 0
         while len(qs) < count:
             tries += 1

@@ -119,12 +119,13 @@ def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajec
     q_star = np.array([o.controllers[i].q_star for i in sig.seg], dtype=float).reshape(N, n)
     ctrl = o.ctrl
     limited = loop.plant.limits is not None
+    deferred: dict[str, Any] = {name: None for name in LAZY}  # evaluated on first access
     return Trajectory(
         t=sig.t,
         q=sig.q,
         v=sig.v,
         q_star=q_star,
-        **{name: None for name in LAZY},
+        **deferred,
         dissipation=np.array(loop.records.w, dtype=float) if o.record_dissipation else None,
         status=status,
         message=message,

@@ -143,7 +143,7 @@ class ClosedLoop:
         self.watch = opts.det_threshold > 0 and self.stop_status is not None
         self.margin0 = float("nan")
         self.sign0, self.scale0 = 1.0, 1.0
-        if self.stop_status is not None:
+        if callable(margin) and self.stop_status is not None:
             m0 = float(margin(opts.q0, opts.v0, opts.xi0))
             self.margin0 = m0
             self.sign0 = math.copysign(1.0, m0)
@@ -286,6 +286,7 @@ class ClosedLoop:
             return out
         c = self.ctrl
         xidot = None
+        tau: np.ndarray | None
         if self.sampled:
             tau = self.held_tau
             xi = self.held_xi

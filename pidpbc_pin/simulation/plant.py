@@ -123,19 +123,19 @@ def _torque_limits(value: Any, plant: Any) -> np.ndarray | None:
         return lim.copy()
     from .options import shown
 
-    bad = ConfigurationError(
+    invalid = ConfigurationError(
         f"torque_limits must be {m} limits > 0 [N] or [N m] (inf: none) or 'urdf', got "
         f"{shown(value)}"
     )
     if isinstance(value, (bool, np.bool_)):
-        raise bad
+        raise invalid
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise bad from exc
+        raise invalid from exc
     arr = np.broadcast_to(arr, (m,)).copy() if arr.ndim == 0 else arr.reshape(-1)
     if arr.shape != (m,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
-        raise bad
+        raise invalid
     return arr.copy()
 
 

@@ -376,7 +376,7 @@ class Trajectory:
         return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
     def _slice(self, sl: slice) -> Trajectory:
-        kw = {}
+        kw: dict[str, Any] = {}
         for name in self._ARRAYS:
             arr = getattr(self, name)
             kw[name] = None if arr is None else arr[sl]
@@ -453,8 +453,10 @@ class Trajectory:
         path = check_output_path(path, "path")
         if not path.endswith(".npz"):
             path += ".npz"
-        arrays = {n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None}
-        meta = {
+        arrays: dict[str, Any] = {
+            n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None
+        }
+        meta: dict[str, Any] = {
             "status": np.array(self.status),
             "message": np.array(self.message),
             "coordinate_names": np.array(self.coordinate_names, dtype=str),
