@@ -1,8 +1,9 @@
 """The PID-PBC's recorded signals at many samples at once (``PIDPBC.diagnostics``).
 
-The same formulas as ``PIDPBC.y_d``, ``nonlinear_gain`` (eq. bark0), ``desired_inertia``
-(eq. mdph), ``desired_potential`` (eq. vdph), ``lyapunov`` (eq. tilhd), ``storage`` (eq. u)
-and ``input_u`` (eq. utau), evaluated over N samples with one ``pin.crba``, one
+The same formulas as ``PIDPBC.y_d``, ``nonlinear_gain`` (eq. (15) [bark0]), ``desired_inertia``
+(eq. (32) [mdph]), ``desired_potential`` (eq. (34) [vdph]), ``lyapunov`` (eq. (33) [tilhd]),
+``storage`` (eq. (28) [u])
+and ``input_u`` (eq. (4) [utau]), evaluated over N samples with one ``pin.crba``, one
 ``pin.computeGeneralizedGravity`` and one or two ``pin.computePotentialEnergy`` per sample
 and batched NumPy for the rest. V_N(q_u) comes integrated along the motion (the engine's
 auxiliary state, :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u`, or z1 itself on the

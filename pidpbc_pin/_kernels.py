@@ -52,7 +52,8 @@ torque_exact_compiled: Callable[..., tuple[np.ndarray, float, np.ndarray]] | Non
 def gain_numpy(
     M: np.ndarray, X: np.ndarray, s: int, ke: float, ka: float, ku: float, KD: np.ndarray
 ) -> np.ndarray:
-    """K(q_u) = k_e I + K_D Gamma M^-1 G (eq. bark0), M in the paper's order, X = m_aa^-1 m_au."""
+    """K(q_u) = k_e I + K_D Gamma M^-1 G (eq. (15) [bark0]), M in the paper's order, X = m_aa^-1
+    m_au."""
     m = M.shape[0] - s
     Y = np.linalg.solve(M, np.vstack([np.zeros((s, m)), np.eye(m)]))  # M^-1 G
     GY = (ka - ku) * (X @ Y[:s]) + ka * Y[s:]
@@ -71,7 +72,7 @@ def drift_numpy(
     KD: np.ndarray,
     cancel: bool,
 ) -> np.ndarray:
-    """S = K_D (Gamma qdd_0 + Gammadot qdot) (eq. bfS, or its Prop. 4 counterpart).
+    """S = K_D (Gamma qdd_0 + Gammadot qdot) (eq. (16) [bfS], or its Prop. 4 counterpart).
 
     qdd_0 is the acceleration with u = 0: with cancellation tau = grad V_a, so the actuated
     rows of grad V drop out; without, the whole grad V acts.

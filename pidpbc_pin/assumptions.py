@@ -5,12 +5,12 @@
 structural assumptions of the paper that concern the plant:
 
 ======  ===================================================================================
-A1      input matrix constant, :math:`G = [0_{s\\times m};\\ I_m]`                    (eq. g)
+A1      input matrix constant, :math:`G = [0_{s\\times m};\\ I_m]`                    (eq. (2) [g])
 A2      :math:`M(q) = M(q_u)`
-A3      :math:`m_{aa}` constant                                                  (eq. Mblocks)
+A3      :math:`m_{aa}` constant                                                  (eq. (3) [Mblocks])
 A4      :math:`V(q) = V_a(q_a) + V_u(q_u)`, :math:`V_u` bounded below
-A6      the rows of :math:`m_{aa}^{-1} m_{au}(q_u)` are gradient fields                (dotvn)
-A8      :math:`V_a(q_a) = s_a^\\top q_a + c_0` (affine)                               (Vaqa)
+A6      the rows of :math:`m_{aa}^{-1} m_{au}(q_u)` are gradient fields       (eq. (22) [dotvn])
+A8      :math:`V_a(q_a) = s_a^\\top q_a + c_0` (affine)                      (eq. (35) [Vaqa])
 A9      :math:`\\operatorname{rank} m_{au}(q_u) = s` and :math:`\\nabla V_u` injective
 ======  ===================================================================================
 
@@ -460,7 +460,7 @@ def check_assumptions(
       \\|\\Gamma_{i\\cdot}\\|)`, where :math:`\\partial\\Gamma/\\partial q_k =
       m_{aa}^{-1}(\\partial m_{au}/\\partial q_k - \\partial m_{aa}/\\partial q_k\\,\\Gamma)`.
       Under A3 this is the paper's condition on the rows of m_au (m_aa is constant and
-      invertible) and it is what makes V_N of eq. dotvn exist. For s = 1 a 1 x 1 Jacobian
+      invertible) and it is what makes V_N of eq. (22) [dotvn] exist. For s = 1 a 1 x 1 Jacobian
       is symmetric: A6 holds structurally (residual 0).
     * **A8**: :math:`r = \\max_q \\|\\tilde H_{aa}(0, q_a)\\|_F /
       (\\|\\tilde H(0, q_a)\\|_F + E_0)`: zero iff :math:`V_a(q_a) = V(0, q_a) - V(0, 0)` is

@@ -3,7 +3,7 @@
 Everything here is computed generically from Pinocchio's M, C and grad V through
 :class:`~pidpbc_pin.robot.Robot`; nothing is specialised by hand.
 
-The PID acts on the weighted sum of the two passive outputs of Prop. 1 (eq. yd, yd1),
+The PID acts on the weighted sum of the two passive outputs of Prop. 1 (eq. (12) [yd], (13) [yd1]),
 
 .. math::
 
@@ -11,11 +11,12 @@ The PID acts on the weighted sum of the two passive outputs of Prop. 1 (eq. yd, 
         =: \\Gamma(q_u) \\dot q,
 
     k_e u = -(K_P y_d + K_I z_1 + K_D \\dot y_d), \\qquad \\dot z_1 = y_d,
-    \\qquad u = \\tau - \\nabla V_a(q_a)   \\quad\\text{(eq. pidcon1, utau)}.
+    \\qquad u = \\tau - \\nabla V_a(q_a)   \\quad\\text{(eq. (11) [pidcon1], (4) [utau])}.
 
 **Exact derivative term.** Along the dynamics :math:`M \\ddot q = G\\tau - C\\dot q - \\nabla V`,
 :math:`\\dot y_d = \\Gamma M^{-1} G u + \\Gamma \\ddot q_0 + \\dot\\Gamma \\dot q`, where
-:math:`\\ddot q_0` is the acceleration with :math:`u = 0`. Hence the well-posed law (eq. bark)
+:math:`\\ddot q_0` is the acceleration with :math:`u = 0`. Hence the well-posed law (eq. (14)
+[bark])
 
 .. math::
 
@@ -25,14 +26,16 @@ The PID acts on the weighted sum of the two passive outputs of Prop. 1 (eq. yd, 
 With the block inverse of M one finds
 :math:`\\Gamma M^{-1} G = k_a m_{aa}^{-1}
 + k_u m_{aa}^{-1} m_{au} (m^s_{uu})^{-1} m_{au}^\\top m_{aa}^{-1}`,
-which is eq. bark0; S equals eq. bfS (both cross-checked in the tests). :math:`\\dot\\Gamma` uses
+which is eq. (15) [bark0]; S equals eq. (16) [bfS] (both cross-checked in the tests).
+:math:`\\dot\\Gamma` uses
 :math:`\\dot M = C + C^\\top` (Pinocchio's Christoffel-based C), so no numerical
 differentiation is involved anywhere.
 
 **Without cancellation of V_a** (Prop. 4, needs A8: :math:`V_a = s_a^\\top q_a + c_0`) the PID
 acts on :math:`\\tau` itself, :math:`\\ddot q_0` keeps the whole :math:`\\nabla V`, and the
 equilibrium :math:`\\tau = s_a` at rest requires the integrator to settle at
-:math:`z_1^\\star = -k_e K_I^{-1} s_a` instead of 0; the initial condition of eq. z10 is shifted
+:math:`z_1^\\star = -k_e K_I^{-1} s_a` instead of 0; the initial condition of eq. (26) [z10] is
+shifted
 by that constant so that the closed loop still regulates to exactly :math:`q^\\star`.
 """
 
@@ -70,7 +73,8 @@ __all__ = [
     "VD_RTOL",
 ]
 
-#: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. nabvu1).
+#: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. (25)
+#: [nabvu1]).
 EQUILIBRIUM_TOLERANCE = 1e-8
 
 #: Relative threshold under which |det K(q_u)| counts as singular in :meth:`PIDPBC.torque`.
@@ -146,7 +150,7 @@ def _scalar_gain(name: str, val: Any) -> float:
 
 @dataclass(frozen=True)
 class Gains:
-    """Gains of the PID-PBC (eq. pidcon1, yd).
+    """Gains of the PID-PBC (eq. (11) [pidcon1], (12) [yd]).
 
     Attributes:
         ke: the (sign-indefinite) gain k_e multiplying u, nonzero.
@@ -205,8 +209,8 @@ class Gains:
 
     def output_matrix(self, X: np.ndarray) -> np.ndarray:
         """:math:`\\Gamma = [(k_a - k_u) X,\\ k_a I_m]` (m, n), the matrix of
-        :math:`y_d = \\Gamma(q_u) \\dot q` (eq. yd1) for :math:`X = m_{aa}^{-1} m_{au}(q_u)`
-        (m, s); at q* it is also the Jacobian of z1 of eq. z11 with respect to q."""
+        :math:`y_d = \\Gamma(q_u) \\dot q` (eq. (13) [yd1]) for :math:`X = m_{aa}^{-1} m_{au}(q_u)`
+        (m, s); at q* it is also the Jacobian of z1 of eq. (24) [z11] with respect to q."""
         m = X.shape[0]
         return np.hstack([(self.ka - self.ku) * X, self.ka * np.eye(m)])
 
@@ -219,21 +223,21 @@ class PIDPBC:
             ``check_class=False``).
         gains: the :class:`Gains`.
         q_star: desired equilibrium (n,), paper order (q_u*, q_a*); q_u* must satisfy
-            grad V_u(q_u*) = 0 (eq. nabvu1), q_a* is arbitrary. ``"nearest"``: the
+            grad V_u(q_u*) = 0 (eq. (25) [nabvu1]), q_a* is arbitrary. ``"nearest"``: the
             assignable equilibrium found by a root find of grad V_u(q_u) = 0 started from
             ``q_star_guess`` (default q = 0), with q_a* taken from the guess; the result is
             :attr:`q_star` and :attr:`equilibrium_note` reports it (CAD files put q_u = 0 a
             few microradians off the equilibrium).
-        cancel_potential: True: the preliminary feedback u = tau - grad V_a (eq. utau) of
+        cancel_potential: True: the preliminary feedback u = tau - grad V_a (eq. (4) [utau]) of
             Prop. 3; False: no cancellation (Prop. 4), which requires A8.
-        derivative: "exact" (eq. bark, the derivative evaluated exactly) or "filtered"
-            (eq. appdif, an approximate differentiator with constants (a, b)).
-        derivative_filter: (a, b) [1/s] of eq. appdif: the derivative is a (y_d - z_2) with
+        derivative: "exact" (eq. (14) [bark], the derivative evaluated exactly) or "filtered"
+            (eq. (17) [appdif], an approximate differentiator with constants (a, b)).
+        derivative_filter: (a, b) [1/s] of eq. (17) [appdif]: the derivative is a (y_d - z_2) with
             dz_2/dt = b (y_d - z_2), i.e. the transfer a p / (p + b); a = b gives unit gain
             at low frequency.
         check_class: run :func:`~pidpbc_pin.check_assumptions` first and raise
             :class:`~pidpbc_pin.NotInClassError` if the robot is outside the class.
-        equilibrium_tol: relative tolerance for eq. nabvu1: q* is accepted when
+        equilibrium_tol: relative tolerance for eq. (25) [nabvu1]: q* is accepted when
             :math:`|\\nabla V_u(q_u^\\star)| \\le` ``equilibrium_tol`` times the largest
             :math:`|\\nabla V(q)|` over 16 seeded samples of the default domain
             (:meth:`Robot.gradient_scale`, the gravity-torque scale [N m or N]). Default
@@ -329,7 +333,7 @@ class PIDPBC:
         )
 
     def _assign_equilibrium(self, q_star: np.ndarray) -> None:
-        """Step 3: q* stored, with what eq. z11 needs there: V_N(q_u*) (one quadrature),
+        """Step 3: q* stored, with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature),
         s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
         s, m = self._s, self._m
         self.q_star = q_star.copy()
@@ -358,7 +362,8 @@ class PIDPBC:
 
     @property
     def coupling_potential_star(self) -> np.ndarray:
-        """:math:`V_N(q_u^\\star)` (m,), read-only: the constant of eq. z11 at the set point."""
+        """:math:`V_N(q_u^\\star)` (m,), read-only: the constant of eq. (24) [z11] at the set
+        point."""
         return self._VN_star
 
     @property
@@ -418,7 +423,8 @@ class PIDPBC:
         return report
 
     def _resolve_q_star(self, q_star: Any, guess: Any) -> tuple[np.ndarray, str]:
-        """(q*, note): the given q* checked by eq. nabvu1, or the root found for "nearest"."""
+        """(q*, note): the given q* checked by eq. (25) [nabvu1], or the root found for
+        "nearest"."""
         robot = self.robot
         s = robot.s
         if isinstance(q_star, str):
@@ -504,14 +510,14 @@ class PIDPBC:
         return self.gains.output_matrix(X)
 
     def y_d(self, q: Any, v: Any) -> np.ndarray:
-        """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. yd1), (m,)."""
+        """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. (13) [yd1]), (m,)."""
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
         X = self.robot.coupling_matrix(q)
         return self._gamma(X) @ v
 
     def nonlinear_gain(self, q: Any) -> np.ndarray:
-        """K(q_u) of eq. bark0, (m, m).
+        """K(q_u) of eq. (15) [bark0], (m, m).
 
         .. math::
 
@@ -532,7 +538,7 @@ class PIDPBC:
         return float(np.linalg.det(self.nonlinear_gain(q)))
 
     def derivative_drift(self, q: Any, v: Any) -> np.ndarray:
-        """S(q, qdot) of eq. bfS: the part of K_D dy_d/dt that does not depend on u, (m,)."""
+        """S(q, qdot) of eq. (16) [bfS]: the part of K_D dy_d/dt that does not depend on u, (m,)."""
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
         t = self.robot.terms(q, v)
@@ -542,7 +548,7 @@ class PIDPBC:
         )
 
     def input_u(self, q: Any, tau: Any) -> np.ndarray:
-        """The PID's input signal: u = tau - grad V_a(q_a) (eq. utau), or tau (Prop. 4)."""
+        """The PID's input signal: u = tau - grad V_a(q_a) (eq. (4) [utau]), or tau (Prop. 4)."""
         tau = np.asarray(tau, dtype=float)
         if not self.cancel_potential:
             return tau.copy()
@@ -552,10 +558,10 @@ class PIDPBC:
     def torque(self, q: Any, v: Any, z1: Any, z2: Any = None) -> np.ndarray:
         """Actuated forces tau (m,) [N] or [N m] of the PID-PBC.
 
-        ``derivative="exact"``: solves :math:`K(q_u) u = -K_P y_d - K_I z_1 - S` (eq. bark),
+        ``derivative="exact"``: solves :math:`K(q_u) u = -K_P y_d - K_I z_1 - S` (eq. (14) [bark]),
         then :math:`\\tau = u + \\nabla V_a` (or :math:`\\tau = u` without cancellation).
         ``derivative="filtered"``: :math:`k_e u = -K_P y_d - K_I z_1 - K_D a (y_d - z_2)`
-        (eq. appdif), z2 required.
+        (eq. (17) [appdif]), z2 required.
 
         Raises:
             GainError: K(q_u) singular at this state (A5 violated), naming q and det K.
@@ -616,7 +622,7 @@ class PIDPBC:
     def _torque_exact(
         self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, *, compiled: bool = True
     ) -> tuple[np.ndarray, float, np.ndarray]:
-        """(tau, det K, y_d) of eq. bark from one call each of crba, Coriolis and gravity."""
+        """(tau, det K, y_d) of eq. (14) [bark] from one call each of crba, Coriolis and gravity."""
         robot = self.robot
         Mu, C, gp, spring = robot.pinocchio_terms(q, v)
         idx = robot.velocity_index
@@ -645,7 +651,8 @@ class PIDPBC:
     def controller_rates(
         self, q: Any, v: Any, z1: Any, z2: Any = None
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        """(dz1/dt, dz2/dt): dz1/dt = y_d (eq. pidcon1), dz2/dt = b (y_d - z2) (eq. appdif)."""
+        """(dz1/dt, dz2/dt): dz1/dt = y_d (eq. (11) [pidcon1]), dz2/dt = b (y_d - z2) (eq. (17)
+        [appdif])."""
         yd = self.y_d(q, v)
         if self.derivative == "filtered":
             if z2 is None:
@@ -655,8 +662,8 @@ class PIDPBC:
 
     # ------------------------------------------------------------------ equilibrium assignment
     def initial_integrator(self, q: Any) -> np.ndarray:
-        """z1(0) of eq. z10 that assigns the equilibrium q* (Prop. 2), (m,); at any q, the
-        static form of the integrator (eq. z11), which the integrator keeps along the
+        """z1(0) of eq. (26) [z10] that assigns the equilibrium q* (Prop. 2), (m,); at any q, the
+        static form of the integrator (eq. (24) [z11]), which the integrator keeps along the
         closed loop.
 
         .. math::
@@ -702,7 +709,7 @@ class PIDPBC:
     def integrator_jump(self, q_star_new: Any) -> np.ndarray:
         """Change of z1 at a set-point change q* -> q*' (m,).
 
-        The PID's equilibrium is fixed by the constant kappa of eq. z11, set once through
+        The PID's equilibrium is fixed by the constant kappa of eq. (24) [z11], set once through
         z1(0). A new set point therefore needs z1 to jump by
 
         .. math::
@@ -725,7 +732,7 @@ class PIDPBC:
 
     # ------------------------------------------------------------------ Lyapunov terms
     def desired_inertia(self, q: Any) -> np.ndarray:
-        """M_d(q_u) of eq. mdph, (n, n).
+        """M_d(q_u) of eq. (32) [mdph], (n, n).
 
         .. math::
 
@@ -748,7 +755,7 @@ class PIDPBC:
         return np.block([[A, B.T], [B, D]])
 
     def desired_potential(self, q: Any) -> float:
-        """V_d(q) of eq. vdph [J-like units of k_e k_u V]:
+        """V_d(q) of eq. (34) [vdph] [J-like units of k_e k_u V]:
 
         .. math::
 
@@ -762,20 +769,21 @@ class PIDPBC:
         return g.ke * g.ku * self.robot.unactuated_potential(q[:s]) + 0.5 * float(w @ self.KI @ w)
 
     def lyapunov(self, q: Any, v: Any) -> float:
-        """H_d(q, qdot) = 1/2 qdot^T M_d qdot + V_d(q) (eq. tilhd with eq. vdph)."""
+        """H_d(q, qdot) = 1/2 qdot^T M_d qdot + V_d(q) (eq. (33) [tilhd] with eq. (34) [vdph])."""
         v = self.robot.check_vector(v, "v")
         return 0.5 * float(v @ self.desired_inertia(q) @ v) + self.desired_potential(q)
 
     def storage(self, q: Any, v: Any, z1: Any) -> float:
-        """U(q, qdot, z1) of eq. u; along the closed loop dU/dt = -|y_d|^2_{K_P} (eq. dotu).
+        """U(q, qdot, z1) of eq. (28) [u]; along the closed loop dU/dt = -|y_d|^2_{K_P} (eq. (29)
+        [dotu]).
 
         .. math::
 
             U = k_e [k_a H_a + k_u H_u] + \\tfrac12 \\|y_d\\|^2_{K_D} + \\tfrac12 \\|z_1\\|^2_{K_I}.
 
-        Without cancellation the storage functions of Prop. 4 (eq. newstofun1a/2a) are used,
+        Without cancellation the storage functions of Prop. 4 (eq. (36) [newstofun1a]/2a) are used,
         with :math:`V_a(q_a) = V(0, q_a) - V(0, 0)` and :math:`V_0 = s_a^\\top V_N(q_u)` (see
-        docs/paper-notes.md on the sign of eq. V0); then U - H_d is a constant.
+        docs/paper-notes.md on the sign of eq. (38) [V0]); then U - H_d is a constant.
         """
         robot = self.robot
         q = robot.check_vector(q)
@@ -807,7 +815,7 @@ class PIDPBC:
           :math:`k_e k_u \\nabla^2 V_u(q_u^\\star) \\oplus 0 + J^\\top K_I J` with
           :math:`J = [(k_a-k_u) m_{aa}^{-1} m_{au}(q_u^\\star),\\; k_a I]`, positive definite, and
           V_d(q) > V_d(q*) on every sample.
-        * **Lemma 1**: sign(k_e) = sign(k_a) = sign(k_u) (eq. sigcon), which gives the
+        * **Lemma 1**: sign(k_e) = sign(k_a) = sign(k_u) (eq. (18) [sigcon]), which gives the
           passivity (L2-stability) argument of Sec. 3.
         * **filter** (``derivative="filtered"`` only): with :math:`e = y_d - z_2`,
           :math:`\\dot e = -(bI + \\tfrac{a}{k_e}(K(q_u) - k_e I))\\, e + \\dots`, a fast mode
@@ -843,11 +851,11 @@ class PIDPBC:
 
     # ------------------------------------------------------------------ the engine's protocol
     #: how the integrator enters the law in simulations: ``"integrator"`` (z1 integrated,
-    #: eq. pidcon1) or ``"static"`` (z1 of eq. z11 from q); see :meth:`with_form`.
+    #: eq. (11) [pidcon1]) or ``"static"`` (z1 of eq. (24) [z11] from q); see :meth:`with_form`.
     form: str = "integrator"
     #: name of the stop condition of :meth:`stop_margin` (the engine's ``Trajectory.status``).
     stop_name = "det K(q_u)"
-    stop_reason = "the control law (eq. bark) becomes singular (A5 fails along the motion)"
+    stop_reason = "the control law (eq. (14) [bark]) becomes singular (A5 fails along the motion)"
 
     def __getstate__(self) -> dict[str, Any]:
         # the simulation caches (a closure, the last det K) are rebuilt after unpickling
@@ -857,7 +865,8 @@ class PIDPBC:
         return state
 
     def with_form(self, form: str) -> PIDPBC:
-        """The same law with z1 integrated (``"integrator"``) or from eq. z11 (``"static"``)."""
+        """The same law with z1 integrated (``"integrator"``) or from eq. (24) [z11]
+        (``"static"``)."""
         if form not in ("integrator", "static"):
             raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
         import copy
@@ -881,7 +890,8 @@ class PIDPBC:
         return k + (self._m if self.derivative == "filtered" else 0)
 
     def initial_state(self, q0: Any, v0: Any, *, z1: Any = None, z2: Any = None) -> np.ndarray:
-        """xi(0): z1(0) of eq. z10 (or ``z1``) and z2(0) = y_d(0) (or ``z2``) as they apply."""
+        """xi(0): z1(0) of eq. (26) [z10] (or ``z1``) and z2(0) = y_d(0) (or ``z2``) as they
+        apply."""
         robot, m = self.robot, self._m
         parts = []
         if self.form == "integrator":
@@ -891,7 +901,8 @@ class PIDPBC:
                 parts.append(robot.check_vector(np.atleast_1d(np.asarray(z1, float)), "z1_0", m))
         elif z1 is not None:
             raise ConfigurationError(
-                "z1_0 cannot be given with form='static': the static form sets z1 from q (eq. z11)"
+                "z1_0 cannot be given with form='static': the static form sets z1 from q "
+                "(eq. (24) [z11])"
             )
         if self.derivative == "filtered":
             if z2 is None:
@@ -916,7 +927,7 @@ class PIDPBC:
 
     def control(self, q: Any, v: Any, xi: Any) -> tuple[np.ndarray, np.ndarray]:
         """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
-        pidcon1), dz2/dt = b (y_d - z2) (eq. appdif)."""
+        (11) [pidcon1]), dz2/dt = b (y_d - z2) (eq. (17) [appdif])."""
         if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
             robot = self.robot
             return self.control_unchecked(
@@ -1018,7 +1029,7 @@ class PIDPBC:
             z_{2,k} = \\frac{(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})}{1 + a},
             \\ a = \\tfrac{bT}2,
 
-        (the static form takes z1 of eq. z11 at the measured q); ``memory`` is
+        (the static form takes z1 of eq. (24) [z11] at the measured q); ``memory`` is
         :math:`y_{d,k-1}` (``None`` at the first tick). Returns (tau_k, xi_k, y_{d,k}).
         """
         m, T = self._m, float(period)
@@ -1125,7 +1136,7 @@ class PIDPBC:
         return law
 
     def dissipation_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> float:
-        """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. dotu)."""
+        """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. (29) [dotu])."""
         if xi_dot is not None and self.form == "integrator":
             yd = np.asarray(xi_dot)[: self._m]
         else:
@@ -1134,7 +1145,7 @@ class PIDPBC:
 
     def auxiliary_states(self, sampled: bool) -> int:
         """How many auxiliary states the engine integrates for :meth:`diagnostics`: V_N(q_u)
-        (m,) on the continuous static form (which evaluates eq. z11 anyway); none on the
+        (m,) on the continuous static form (which evaluates eq. (24) [z11] anyway); none on the
         continuous integrator form, where z1 itself integrates y_d and V_N follows from it,
         nor with sampled data, where one quadrature per recorded sample is cheaper than one
         more state in every step."""
@@ -1145,7 +1156,7 @@ class PIDPBC:
         return self.robot.coupling_potential(np.asarray(q0, dtype=float)[: self._s])
 
     def auxiliary_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> np.ndarray:
-        """dV_N/dt = m_aa^-1 m_au(q_u) qdot_u (eq. dotvn), at the true state.
+        """dV_N/dt = m_aa^-1 m_au(q_u) qdot_u (eq. (22) [dotvn]), at the true state.
 
         In the continuous integrator form it is read off dz1/dt = y_d:
         :math:`(y_d - k_a \\dot q_a)/(k_a - k_u)`, no extra Pinocchio call.
@@ -1171,8 +1182,8 @@ class PIDPBC:
         ``aux`` is V_N(q_u) integrated along the motion (:meth:`auxiliary_rate`); without it
         V_N follows from the integrated z1 (continuous integrator form, ``period`` = 0) or
         is computed by quadrature per sample (sampled data: Tustin's z1 is not exact). z1 is
-        the integrator of xi (integrator form) or eq. z11 at q (static form); H_d is eq.
-        tilhd with eq. vdph, U eq. u
+        the integrator of xi (integrator form) or eq. (24) [z11] at q (static form); H_d is eq.
+        (33) [tilhd] with eq. (34) [vdph], U eq. (28) [u]
         (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
         from ._diagnostics import pidpbc_diagnostics
@@ -1195,7 +1206,8 @@ class PIDPBC:
 
     def poles(self) -> np.ndarray:
         """Closed-loop poles [1/s]: eigenvalues of :meth:`linearize` on the level set of the
-        integrator's invariant (eq. z11) that z1(0) of eq. z10 selects, i.e. without the m
+        integrator's invariant (eq. (24) [z11]) that z1(0) of eq. (26) [z10] selects, i.e. without
+        the m
         structural zeros; 2n of them (2n + m with the filtered derivative), by decreasing
         real part. The decay rate is ``-poles().real.max()``."""
         return self.linearize().poles()
@@ -1275,7 +1287,7 @@ def _filter(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
     margin = float(lam.min() / b)
     return AssumptionResult(
         "filter",
-        "fast mode of the filtered derivative (eq. appdif) decays",
+        "fast mode of the filtered derivative (eq. (17) [appdif]) decays",
         bool(margin > 0),
         margin,
         0.0,
@@ -1333,11 +1345,11 @@ def _a7(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
 
 
 def _lemma1(g: Gains) -> AssumptionResult:
-    """Lemma 1: sign(k_e) = sign(k_a) = sign(k_u) (eq. sigcon), structural."""
+    """Lemma 1: sign(k_e) = sign(k_a) = sign(k_u) (eq. (18) [sigcon]), structural."""
     same = len({np.sign(g.ke), np.sign(g.ka), np.sign(g.ku)}) == 1
     return AssumptionResult(
         "Lemma1",
-        "sign(ke) = sign(ka) = sign(ku) (eq. sigcon, passivity of the loop)",
+        "sign(ke) = sign(ka) = sign(ku) (eq. (18) [sigcon], passivity of the loop)",
         same,
         0.0 if same else 1.0,
         0.0,

@@ -9,7 +9,7 @@ displacement [m]: continuous joints, which Pinocchio represents by ``(cos, sin)`
 handled in minimal coordinates and mapped to Pinocchio configurations with
 ``pin.integrate`` from ``pin.neutral``.
 
-Dynamics (eq. lagr of the paper):
+Dynamics (eq. (1) [lagr] of the paper):
 
 .. math::
 
@@ -136,7 +136,7 @@ class DynamicTerms:
 
     @property
     def coupling(self) -> np.ndarray:
-        """:math:`m_{aa}^{-1} m_{au}`, (m, s) (eq. outlag)."""
+        """:math:`m_{aa}^{-1} m_{au}`, (m, s) (eq. (5) [outlag])."""
         s = self.s
         return np.linalg.solve(self.M[s:, s:], self.M[s:, :s])
 
@@ -814,7 +814,7 @@ class Robot:
     def gradient_scale(self) -> float:
         """Largest |grad V(q)| over :data:`GRADIENT_SCALE_SAMPLES` seeded samples of the
         default domain [N m or N] (at least :data:`SCALE_FLOOR`): the scale of the relative
-        equilibrium tolerance (eq. nabvu1). Computed once (gravity and springs are fixed).
+        equilibrium tolerance (eq. (25) [nabvu1]). Computed once (gravity and springs are fixed).
         """
         scale = self.__dict__.get("_gradient_scale")
         if scale is None:
@@ -829,7 +829,7 @@ class Robot:
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: Any) -> np.ndarray:
-        """Inertia matrix M(q), (n, n), from ``pin.crba`` (eq. lagr, Mblocks)."""
+        """Inertia matrix M(q), (n, n), from ``pin.crba`` (eq. (1) [lagr], (3) [Mblocks])."""
         q = self.check_vector(q)
         return self._mass_matrix(self.configuration_unchecked(q))
 
@@ -837,7 +837,7 @@ class Robot:
         return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
 
     def mass_blocks(self, q: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Blocks (m_uu, m_au, m_aa) of M(q), eq. Mblocks: shapes (s,s), (m,s), (m,m)."""
+        """Blocks (m_uu, m_au, m_aa) of M(q), eq. (3) [Mblocks]: shapes (s,s), (m,s), (m,m)."""
         M = self.mass_matrix(q)
         s = self.s
         return M[:s, :s], M[s:, :s], M[s:, s:]
@@ -879,7 +879,7 @@ class Robot:
         One call each of ``pin.crba`` (its upper triangle mirrored by
         :func:`symmetrize_upper`), ``pin.computeCoriolisMatrix`` and
         ``pin.computeGeneralizedGravity``, plus the springs' :math:`k (q - q_0)`: the
-        quantities of eq. lagr that the controller's law is built from.
+        quantities of eq. (1) [lagr] that the controller's law is built from.
         """
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
@@ -943,7 +943,7 @@ class Robot:
         return D
 
     def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
-        """Accelerations qdd (n,) for actuated forces tau (m,), by ``pin.aba`` (eq. lagr)."""
+        """Accelerations qdd (n,) for actuated forces tau (m,), by ``pin.aba`` (eq. (1) [lagr])."""
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
         tau = self.check_vector(np.atleast_1d(tau), "tau", self.m)
@@ -970,12 +970,12 @@ class Robot:
 
     # ------------------------------------------------------------------ paper quantities
     def coupling_matrix(self, q: Any) -> np.ndarray:
-        """:math:`m_{aa}^{-1} m_{au}(q)`, (m, s): the map in eq. outlag and dotvn."""
+        """:math:`m_{aa}^{-1} m_{au}(q)`, (m, s): the map in eq. (5) [outlag] and (22) [dotvn]."""
         _, m_au, m_aa = self.mass_blocks(q)
         return np.linalg.solve(m_aa, m_au)
 
     def passive_outputs(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray]:
-        """The passive outputs (y_u, y_a) of Prop. 1, eq. outlag.
+        """The passive outputs (y_u, y_a) of Prop. 1, eq. (5) [outlag].
 
         .. math::
 
@@ -1009,7 +1009,7 @@ class Robot:
         ) - self.potential_energy(zero)
 
     def storage_functions(self, q: Any, v: Any) -> tuple[float, float]:
-        """Storage functions (H_u, H_a) of Prop. 1, eq. newstofun1/2 [J].
+        """Storage functions (H_u, H_a) of Prop. 1, eq. (6) [newstofun1]/2 [J].
 
         .. math::
 
@@ -1018,7 +1018,7 @@ class Robot:
 
         with V_u of :meth:`unactuated_potential`,
         :math:`m^s_{uu} = m_{uu} - m_{au}^\\top m_{aa}^{-1} m_{au}` and
-        :math:`M_a` of eq. ma. Under A1-A4, :math:`\\dot H_u = u^\\top y_u` and
+        :math:`M_a` of eq. (8) [ma]. Under A1-A4, :math:`\\dot H_u = u^\\top y_u` and
         :math:`\\dot H_a = u^\\top y_a` with :math:`u = \\tau - \\nabla V_a`.
         """
         q = self.check_vector(q)
@@ -1036,7 +1036,7 @@ class Robot:
     def coupling_potential(
         self, q_u: Any, *, epsabs: float = COUPLING_EPSABS, epsrel: float = COUPLING_EPSREL
     ) -> np.ndarray:
-        """V_N(q_u) in R^m with grad V_N = (m_aa^-1 m_au)^T and V_N(0) = 0 (eq. dotvn).
+        """V_N(q_u) in R^m with grad V_N = (m_aa^-1 m_au)^T and V_N(0) = 0 (eq. (22) [dotvn]).
 
         Computed as the line integral along the segment from 0 to q_u,
 

@@ -5,9 +5,9 @@ Everything comes from Pinocchio's analytical derivatives of the articulated-body
 (``pin.computeGeneralizedGravityDerivatives``); nothing is differentiated numerically.
 
 **Plant.** With x = (q, qdot) in the paper's order q = (q_u, q_a) and the dynamics
-:math:`\\ddot q = f(q, \\dot q, \\tau) = M^{-1}(G\\tau - C\\dot q - \\nabla V)` (eq. lagr), an
+:math:`\\ddot q = f(q, \\dot q, \\tau) = M^{-1}(G\\tau - C\\dot q - \\nabla V)` (eq. (1) [lagr]), an
 equilibrium (q*, 0) needs :math:`\\nabla V(q^\\star) = G\\tau^\\star`, i.e.
-:math:`\\nabla V_u(q^\\star) = 0` (eq. nabvu1) and
+:math:`\\nabla V_u(q^\\star) = 0` (eq. (25) [nabvu1]) and
 :math:`\\tau^\\star = \\nabla V_a(q^\\star)`. Then
 
 .. math::
@@ -69,8 +69,8 @@ class Linearization:
         tau_star: the equilibrium torque grad V_a(q*) (m,).
         x_star: the equilibrium state (N,): (q*, 0, z1*, z2*).
         invariant: ``None``, or (m, N) rows L with L A = 0: the conserved quantity
-            :math:`L\\,\\delta x` of a PID with an integrator (kappa of eq. z11), whose value
-            is fixed by z1(0) (eq. z10). :meth:`poles` are taken on its level set.
+            :math:`L\\,\\delta x` of a PID with an integrator (kappa of eq. (24) [z11]), whose value
+            is fixed by z1(0) (eq. (26) [z10]). :meth:`poles` are taken on its level set.
         invariant_states: indices of the m states (z1) on which L is the identity.
         description: what was linearised.
     """
@@ -163,7 +163,7 @@ class Linearization:
         :math:`L\\,\\delta x = 0` is parametrised by the other states r as
         :math:`\\delta z_1 = -L_r\\,\\delta r`; since :math:`LA = 0` it is invariant and
         :math:`\\dot r = (A_{rr} - A_{rz} L_r) r`. For the PID-PBC this is the static form of
-        the controller (z1 = ``ctrl.initial_integrator(q)``, eq. z11), state (q, qdot[, z2]).
+        the controller (z1 = ``ctrl.initial_integrator(q)``, eq. (24) [z11]), state (q, qdot[, z2]).
         The full A has the eigenvalues of the reduced one plus m at 0.
         """
         if self.invariant is None:
@@ -278,7 +278,7 @@ def linearize(robot: Robot, q_star: Any, tau_star: Any = None) -> Linearization:
 
     Raises:
         ConfigurationError: wrong robot type or shapes.
-        EquilibriumError: grad V_u(q_u*) != 0, so no torque holds q* (Prop. 2, eq. nabvu1),
+        EquilibriumError: grad V_u(q_u*) != 0, so no torque holds q* (Prop. 2, eq. (25) [nabvu1]),
             or tau_star differs from grad V_a(q*).
 
     >>> import numpy as np, pidpbc_pin as pp
@@ -350,7 +350,7 @@ def _torque_jacobian(
     m = ctrl.robot.m
     c = 1.0 if ctrl.cancel_potential else 0.0
     if ctrl.derivative == "exact":
-        Kstar = g.ke * np.eye(m) + ctrl.KD @ Gam @ Ba  # K(q_u*) of eq. bark0
+        Kstar = g.ke * np.eye(m) + ctrl.KD @ Gam @ Ba  # K(q_u*) of eq. (15) [bark0]
         du_dq = -np.linalg.solve(Kstar, ctrl.KD @ Gam @ (Aqq + c * Ba @ Ha))
         du_dv = -np.linalg.solve(Kstar, ctrl.KP @ Gam + ctrl.KD @ Gam @ Aqv)
         du_dz1 = -np.linalg.solve(Kstar, ctrl.KI)
@@ -390,8 +390,8 @@ def closed_loop_linearization(ctrl: Any) -> Linearization:
     :math:`\\delta\\ddot q = A_{qq}\\delta q + A_{qv}\\delta\\dot q + B_a\\delta\\tau` with
     :math:`B_a = M^{-1}G` at :math:`(q^\\star, 0, \\tau^\\star = \\nabla V_a(q^\\star))`.
 
-    **Exact derivative (eq. bark).** The law :math:`K u = -K_P y_d - K_I z_1 - S` is, by the
-    definition of K and S (eq. bark0, bfS), the implicit equation
+    **Exact derivative (eq. (14) [bark]).** The law :math:`K u = -K_P y_d - K_I z_1 - S` is, by the
+    definition of K and S (eq. (15) [bark0], (16) [bfS]), the implicit equation
 
     .. math::
 
@@ -400,7 +400,7 @@ def closed_loop_linearization(ctrl: Any) -> Linearization:
              + \\dot\\Gamma(q, \\dot q)\\dot q\\big] = 0,
         \\qquad \\tau = u + c\\,\\nabla V_a(q),
 
-    with f the nominal forward dynamics, :math:`y_d = \\Gamma(q)\\dot q` (eq. yd1) and c = 1
+    with f the nominal forward dynamics, :math:`y_d = \\Gamma(q)\\dot q` (eq. (13) [yd1]) and c = 1
     with cancellation, 0 without. At the equilibrium many terms vanish: :math:`\\dot q = 0`;
     :math:`\\dot\\Gamma\\dot q` is quadratic in :math:`\\dot q` and
     :math:`(\\partial_q\\Gamma)\\dot q = 0`; and :math:`f(q^\\star, 0, \\tau^\\star) = 0`, so
@@ -420,19 +420,19 @@ def closed_loop_linearization(ctrl: Any) -> Linearization:
     :math:`\\delta\\tau = \\delta u + c H_a \\delta q`. (For a plant without damping
     :math:`A_{qv} = 0` at rest; it is kept as Pinocchio gives it.)
 
-    **Filtered derivative (eq. appdif).** :math:`k_e u = -K_P y_d - K_I z_1 - a K_D (y_d -
+    **Filtered derivative (eq. (17) [appdif]).** :math:`k_e u = -K_P y_d - K_I z_1 - a K_D (y_d -
     z_2)`, :math:`\\dot z_2 = b(y_d - z_2)`: :math:`\\delta u = -[(K_P + a K_D)\\Gamma^\\star
     \\delta\\dot q + K_I \\delta z_1 - a K_D \\delta z_2]/k_e`.
 
     In both, :math:`\\delta\\dot z_1 = \\Gamma^\\star\\delta\\dot q`, so
     :math:`L = [-\\Gamma^\\star, 0, I_m(, 0)]` satisfies LA = 0: the linearised invariant kappa
-    of eq. z11 (``Linearization.invariant``), which adds m eigenvalues at 0 that z1(0) of
-    eq. z10 removes; ``poles()`` are those on its level set. B is the input of a torque
+    of eq. (24) [z11] (``Linearization.invariant``), which adds m eigenvalues at 0 that z1(0) of
+    eq. (26) [z10] removes; ``poles()`` are those on its level set. B is the input of a torque
     disturbance at the actuators (which the controller does not measure).
     """
     robot = ctrl.robot
     n, s, m = robot.n, robot.s, robot.m
-    # q* was checked by the controller (eq. nabvu1); tau* = grad V_a(q*) holds it at rest
+    # q* was checked by the controller (eq. (25) [nabvu1]); tau* = grad V_a(q*) holds it at rest
     q_star = np.array(ctrl.q_star, dtype=float)
     plant = _plant_linearization(robot, q_star, robot.potential_gradient(q_star)[s:])
     Aqq, Aqv = plant.A[n:, :n], plant.A[n:, n:]

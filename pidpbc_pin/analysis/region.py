@@ -1,14 +1,15 @@
 """Certified regions of attraction: the largest sub-level set of a Lyapunov function that
 stays where the conditions behind it hold.
 
-For the PID-PBC of Romero, Donaire, Ortega (2018) the Lyapunov function is eq. tilhd,
+For the PID-PBC of Romero, Donaire, Ortega (2018) the Lyapunov function is eq. (33) [tilhd],
 
 .. math::
 
     H_d(q, \\dot q) = \\tfrac12 \\dot q^\\top M_d(q_u) \\dot q + V_d(q),
 
-with M_d of eq. mdph and V_d of eq. vdph, and along the closed loop
-:math:`\\dot H_d = \\dot U = -\\|y_d\\|^2_{K_P} \\le 0` (eq. dotu, uequhd) wherever the control
+with M_d of eq. (32) [mdph] and V_d of eq. (34) [vdph], and along the closed loop
+:math:`\\dot H_d = \\dot U = -\\|y_d\\|^2_{K_P} \\le 0` (eq. (29) [dotu], (30) [uequhd]) wherever
+the control
 law is defined (A5: det K(q_u) != 0). So every connected component of a sub-level set
 
 .. math::
@@ -66,7 +67,7 @@ DET_MARGIN = 0.05
 class _Bank:
     """Gain-independent quantities of a robot at seeded configurations ``qs`` (N, n):
     the blocks of M(q_u), V_u(q_u) and V_N(q_u), from which K(q_u), M_d(q_u) and V_d(q) of
-    any gains follow by a few vectorised products (eq. bark0, mdph, vdph)."""
+    any gains follow by a few vectorised products (eq. (15) [bark0], (32) [mdph], (34) [vdph])."""
 
     def __init__(self, robot: Any, qs: np.ndarray) -> None:
         s, m = robot.s, robot.m
@@ -92,12 +93,12 @@ class _Bank:
         self.qa = qs[:, s:]
 
     def gain_det(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
-        """det K(q_u) of eq. bark0 at every sample, (N,)."""
+        """det K(q_u) of eq. (15) [bark0] at every sample, (N,)."""
         K = ke * np.eye(self.m) + KD @ (ka * self.P1 + ku * self.P2)
         return np.linalg.det(K)
 
     def inertia_ratio(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
-        """min eig(M_d) / max |eig(M_d)| of eq. mdph at every sample, (N,)."""
+        """min eig(M_d) / max |eig(M_d)| of eq. (32) [mdph] at every sample, (N,)."""
         A = ke * ku * self.mus + ke * ka * self.W + (ka - ku) ** 2 * (self.XT @ KD @ self.X)
         B = ke * ka * self.mau + ka * (ka - ku) * (KD @ self.X)
         D = ke * ka * self.maa + ka**2 * KD
@@ -117,7 +118,7 @@ class _Bank:
         qa_star: np.ndarray,
         VN_star: np.ndarray,
     ) -> np.ndarray:
-        """V_d(q) of eq. vdph at every sample, (N,)."""
+        """V_d(q) of eq. (34) [vdph] at every sample, (N,)."""
         w = ka * (self.qa - qa_star) + (ka - ku) * (self.VN - VN_star)
         return ke * ku * self.Vu + 0.5 * np.einsum("ki,ij,kj->k", w, KI, w)
 
@@ -143,7 +144,7 @@ class RegionEstimate:
 
     Attributes:
         controller: description of the controller.
-        lyapunov: the function whose sub-level set it is ("H_d (eq. tilhd)" or
+        lyapunov: the function whose sub-level set it is ("H_d (eq. (33) [tilhd])" or
             "x^T P x (LQR)").
         level: the certified level c (same units as the Lyapunov function).
         minimum: its value at the equilibrium, H_d(q*, 0) or 0; the region is empty when
@@ -536,7 +537,7 @@ def _pidpbc_region(
     extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if inside else None
     return RegionEstimate(
         controller=repr(ctrl),
-        lyapunov="H_d (eq. tilhd)",
+        lyapunov="H_d (eq. (33) [tilhd])",
         level=float(level),
         minimum=float(Vd_star),
         binding=binding,
@@ -724,14 +725,16 @@ def region_of_attraction(
     Lyapunov function that lies in ``domain`` where the conditions behind it hold.
 
     * **PID-PBC** (:class:`~pidpbc_pin.PIDPBC`, exact derivative): the connected component
-      around (q*, 0) of :math:`\\{H_d \\le c\\}` (eq. tilhd), with c the smallest value of V_d
-      (eq. vdph) over the samples where A5 fails (:math:`\\det K(q_u)/\\det K(q_u^\\star) \\le`
+      around (q*, 0) of :math:`\\{H_d \\le c\\}` (eq. (33) [tilhd]), with c the smallest value of
+      V_d
+      (eq. (34) [vdph]) over the samples where A5 fails (:math:`\\det K(q_u)/\\det K(q_u^\\star)
+      \\le`
       ``det_margin``, a floor that keeps the law far from singular) or A7 fails
       (:math:`M_d(q_u)` not positive definite, smallest eigenvalue under
       :data:`MD_TOLERANCE` of the largest), and over samples of the domain's boundary. The
       binding samples are refined by a local minimisation of V_d over the failing set or the
       face (L-BFGS-B, SLSQP), which can only lower c. If A7 fails at q* itself the region
-      is empty. Inside, :math:`\\dot H_d = -\\|y_d\\|^2_{K_P} \\le 0` (eq. dotu): the set is
+      is empty. Inside, :math:`\\dot H_d = -\\|y_d\\|^2_{K_P} \\le 0` (eq. (29) [dotu]): the set is
       invariant and bounded, and the trajectories converge to q* by LaSalle's principle when
       y_d is detectable (Prop. 3 (ii); Prop. 5 under A9).
     * **A controller with a quadratic Lyapunov function** :math:`V = \\tilde x^\\top P
@@ -788,8 +791,8 @@ def region_of_attraction(
         if ctrl.derivative != "exact":
             raise ConfigurationError(
                 "region_of_attraction needs the exact derivative (derivative='exact'): with "
-                "the filtered derivative of eq. appdif the filter state z2 enters the loop and "
-                "H_d is no longer its Lyapunov function"
+                "the filtered derivative of eq. (17) [appdif] the filter state z2 enters the "
+                "loop and H_d is no longer its Lyapunov function"
             )
         return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine))
     if hasattr(ctrl, "P") and hasattr(ctrl, "lyapunov_rate"):

@@ -1,9 +1,10 @@
 """Gain synthesis for the PID-PBC of Romero, Donaire, Ortega (2018).
 
 :func:`tune_gains` searches the signs and magnitudes of (k_e, k_a, k_u) and K_P, K_I, K_D so
-that A5 (det K(q_u) != 0, eq. bark0), A7 (M_d(q_u) > 0, eq. mdph, and V_d with an isolated
-minimum at q*, eq. vdph) and, where it can hold together with A7, the sign condition of
-Lemma 1 (eq. sigcon) hold on seeded samples of a domain, and maximises the decay rate of the
+that A5 (det K(q_u) != 0, eq. (15) [bark0]), A7 (M_d(q_u) > 0, eq. (32) [mdph], and V_d with an
+isolated
+minimum at q*, eq. (34) [vdph]) and, where it can hold together with A7, the sign condition of
+Lemma 1 (eq. (18) [sigcon]) hold on seeded samples of a domain, and maximises the decay rate of the
 closed loop linearised at q* (or the certified region of attraction).
 
 **Two symmetries fix two gains.** The law :math:`k_e u = -(K_P y_d + K_I z_1 + K_D \\dot y_d)`
@@ -552,7 +553,7 @@ def _patterns(sigma: float, lemma1: Any) -> tuple[list[tuple[float, float]], boo
         return [(1.0, 1.0)], True, notes
     why = (
         "V_u has a maximum at q_u* (e.g. an upright pendulum): A7 needs ke ku < 0, so "
-        "sign(ke) = sign(ka) = sign(ku) (Lemma 1, eq. sigcon) cannot hold with it (remark "
+        "sign(ke) = sign(ka) = sign(ku) (Lemma 1, eq. (18) [sigcon]) cannot hold with it (remark "
         "R2 of the paper); the passivity argument of Sec. 3 is given up, Prop. 3's "
         "Lyapunov argument is kept"
     )
@@ -683,10 +684,10 @@ def tune_gains(
     agrees), with margins so that the gains do not sit on a boundary:
 
     * A5 with a margin: :math:`\\det K(q_u) / \\det K(q_u^\\star) \\ge` ``det_margin``
-      (K of eq. bark0 keeps its sign and stays away from singular);
-    * A7: :math:`\\lambda_{\\min}(M_d)/\\lambda_{\\max}(M_d) \\ge 10^{-6}` (eq. mdph) and the
-      same for the Hessian of V_d at q* (eq. vdph), the test of ``check_gains``;
-    * Lemma 1 (eq. sigcon) when ``lemma1`` is ``"auto"`` and V_u has a minimum at q_u*, or
+      (K of eq. (15) [bark0] keeps its sign and stays away from singular);
+    * A7: :math:`\\lambda_{\\min}(M_d)/\\lambda_{\\max}(M_d) \\ge 10^{-6}` (eq. (32) [mdph]) and the
+      same for the Hessian of V_d at q* (eq. (34) [vdph]), the test of ``check_gains``;
+    * Lemma 1 (eq. (18) [sigcon]) when ``lemma1`` is ``"auto"`` and V_u has a minimum at q_u*, or
       ``True``; it cannot hold with A7 at a maximum of V_u (module docstring).
 
     **Objective**: ``"decay"``: :math:`-\\max \\mathrm{Re}\\,\\lambda` over ``ctrl.poles()``
@@ -710,7 +711,7 @@ def tune_gains(
 
     Args:
         robot: a :class:`~pidpbc_pin.Robot` in the class.
-        q_star: the equilibrium (n,), assignable (eq. nabvu1).
+        q_star: the equilibrium (n,), assignable (eq. (25) [nabvu1]).
         domain: configuration box where the conditions must hold (as for
             :func:`~pidpbc_pin.check_assumptions`; ``None``: the robot's default domain).
         objective: ``"decay"``, ``"region"`` or a mapping of weights (above).

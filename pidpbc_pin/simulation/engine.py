@@ -138,7 +138,7 @@ def simulate(
 
     ``ctrl`` is any object of the :class:`~pidpbc_pin.simulation.Controller` protocol (a
     :class:`~pidpbc_pin.PIDPBC`, the LQR baseline, a user's class); the engine reaches it only
-    through that protocol. For the PID-PBC the closed loop is eq. lagr with the actuated
+    through that protocol. For the PID-PBC the closed loop is eq. (1) [lagr] with the actuated
     forces of the controller,
 
     .. math::
@@ -146,18 +146,18 @@ def simulate(
         M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\,\\tau(q, \\dot q, z_1[, z_2]),
         \\qquad \\dot z_1 = y_d, \\qquad [\\dot z_2 = b (y_d - z_2)],
 
-    with :math:`\\ddot q` from ``pin.aba`` and :math:`\\tau` from ``ctrl.torque`` (eqs. bark,
-    bark0, bfS, or appdif for the filtered derivative).
+    with :math:`\\ddot q` from ``pin.aba`` and :math:`\\tau` from ``ctrl.torque`` (eqs. (14) [bark],
+    (15) [bark0], (16) [bfS], or appdif for the filtered derivative).
 
     **Set-point changes.** The PID's equilibrium is fixed by the constant :math:`\\kappa` in
-    the integrated form of the integrator (eq. z11),
+    the integrated form of the integrator (eq. (24) [z11]),
 
     .. math::
 
         z_1 = k_a q_a + (k_a - k_u) V_N(q_u) + \\kappa,
 
-    which eq. z10 sets to :math:`\\kappa = -k_a q_a^\\star - (k_a - k_u) V_N(q_u^\\star)` so
-    that :math:`u = 0` exactly at :math:`q^\\star` (eq. uatequ). :math:`\\dot z_1 = y_d`
+    which eq. (26) [z10] sets to :math:`\\kappa = -k_a q_a^\\star - (k_a - k_u) V_N(q_u^\\star)` so
+    that :math:`u = 0` exactly at :math:`q^\\star` (eq. (27) [uatequ]). :math:`\\dot z_1 = y_d`
     vanishes at every rest configuration, so the integrator alone cannot move the
     equilibrium: a new set point :math:`q^\\star + \\Delta q^\\star` needs :math:`\\kappa`, hence
     :math:`z_1`, to jump by
@@ -170,12 +170,12 @@ def simulate(
     (``ctrl.integrator_jump``). Without the jump the closed loop keeps regulating to the old
     :math:`q^\\star`. The run is integrated piecewise between changes and the jump applied at
     each; the trajectory then coincides with the static feedback ``form="static"``, where
-    :math:`z_1` is replaced by eq. z11 with the :math:`\\kappa` of the set point in force.
+    :math:`z_1` is replaced by eq. (24) [z11] with the :math:`\\kappa` of the set point in force.
 
     **Sampled data.** With ``control_period=T`` the controller runs at the instants
     :math:`t_k = kT` only: it measures :math:`(q, \\dot q)(t_k)`, updates its integrator by
     the trapezoidal (Tustin) rule :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} +
-    y_{d,k})` (and the filter of eq. appdif by its Tustin discretisation), and holds
+    y_{d,k})` (and the filter of eq. (17) [appdif] by its Tustin discretisation), and holds
     :math:`\\tau_k` constant until :math:`t_{k+1}` (zero-order hold), as a digital controller
     on hardware does. A set-point change takes effect (jump of :math:`z_1`) at its instant;
     the held torque changes at the next tick. As T -> 0 the result converges to the
@@ -193,7 +193,7 @@ def simulate(
     and state, when
 
     - ``"singular_gain"``: :math:`\\det K(q_u)\\,\\mathrm{sign}(\\det K(q_u(0))) / |\\det
-      K(q_u(0))|` falls to ``det_threshold``: the control law (eq. bark) is becoming
+      K(q_u(0))|` falls to ``det_threshold``: the control law (eq. (14) [bark]) is becoming
       singular because A5 fails along the motion (disable with ``det_threshold=0``);
     - ``"diverged"``: :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` reaches
       ``max_state_norm``;
@@ -227,12 +227,12 @@ def simulate(
             assignable (``ctrl.with_setpoint``, Prop. 2). ``None`` or ``()``: none.
         xi0: initial controller state (``state_size``,); default ``ctrl.initial_state(q0, v0)``.
         z1_0: PID-PBC integrator initial condition (m,); default ``ctrl.initial_integrator(q0)``
-            (eq. z10 with cancellation, its Prop. 4 counterpart without). Another value
+            (eq. (26) [z10] with cancellation, its Prop. 4 counterpart without). Another value
             regulates to another equilibrium (or none).
         z2_0: filter initial condition (m,) for ``derivative="filtered"``; default
             ``ctrl.initial_filter_state(q0, v0)``.
-        form: ``"integrator"`` (z1 integrated, the dynamic PID of eq. pidcon1) or
-            ``"static"`` (z1 replaced by eq. z11, ``ctrl.initial_integrator``); ``None``: the
+        form: ``"integrator"`` (z1 integrated, the dynamic PID of eq. (11) [pidcon1]) or
+            ``"static"`` (z1 replaced by eq. (24) [z11], ``ctrl.initial_integrator``); ``None``: the
             controller's own (``ctrl.with_form``).
         control_period: sampling period T [s] of a sampled-data controller, or ``None``
             for the continuous controller.
@@ -253,7 +253,7 @@ def simulate(
         max_steps: budget of integrator steps for the whole run (``None``: unlimited);
             exhausting it stops the run as ``"integration_failed"``.
         record_dissipation: also integrate :math:`\\int_0^t |y_d|^2_{K_P}\\,ds` as an extra
-            state (:attr:`Trajectory.dissipation`), for checking eq. dotu in integrated form.
+            state (:attr:`Trajectory.dissipation`), for checking eq. (29) [dotu] in integrated form.
         progress: ``progress(t, t_final)`` called after integrator steps, at most every 1 %
             of ``t_final``.
         plant: the :class:`~pidpbc_pin.Robot` that moves (same joint names, order and kinds

@@ -12,7 +12,7 @@ ticks :math:`t_k = kT`, held over the tick (zero-order hold), while MuJoCo integ
 motion with its fixed-step RK4 integrator, ``substeps`` physics steps per tick.
 
 What the MuJoCo model keeps and drops, so that it is the same mechanism as Pinocchio's
-(eq. lagr: :math:`M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\tau`):
+(eq. (1) [lagr]: :math:`M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\tau`):
 
 - **inertias** are the URDF's, read with ``inertiafromgeom="false"`` (geometry never adds
   mass). MuJoCo refuses a moving body whose mass or a principal moment is below
@@ -659,7 +659,7 @@ def simulate_mujoco(
     measures :math:`(q, \\dot q)(t_k)`, advances its state by the Pinocchio engine's rule
     (``sampled_update``; PID-PBC: Tustin, :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1}
     + y_{d,k})`) and computes :math:`\\tau_k`, held over :math:`[t_k, t_{k+1})` (zero-order
-    hold) while MuJoCo integrates eq. lagr with RK4, ``substeps`` physics steps of
+    hold) while MuJoCo integrates eq. (1) [lagr] with RK4, ``substeps`` physics steps of
     :math:`h = T/\\mathrm{substeps}` per tick (see :func:`run_mujoco`).
 
     Args:

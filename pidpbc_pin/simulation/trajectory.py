@@ -102,17 +102,17 @@ class Trajectory:
         qdd: acceleration :math:`\\ddot q` (N, n), from ``pin.aba`` with the applied tau.
         tau: actuated forces applied (N, m) [N] or [N m] (held values with a
             ``control_period``).
-        u: the paper's input :math:`u = \\tau - \\nabla V_a(q_a)` (eq. utau), or
+        u: the paper's input :math:`u = \\tau - \\nabla V_a(q_a)` (eq. (4) [utau]), or
             :math:`u = \\tau` for the variant without cancellation (Prop. 4) (N, m).
-        z1: PID integrator state (N, m) (eq. pidcon1).
-        z2: filter state of eq. appdif (N, m), ``None`` for the exact derivative.
+        z1: PID integrator state (N, m) (eq. (11) [pidcon1]).
+        z2: filter state of eq. (17) [appdif] (N, m), ``None`` for the exact derivative.
         y_d: the controller's output :math:`y_d = k_a \\dot q_a + (k_a - k_u)
-            m_{aa}^{-1} m_{au} \\dot q_u` (eq. yd1) (N, m).
-        K: nonlinear gain :math:`K(q_u)` of eq. bark0 (N, m, m).
+            m_{aa}^{-1} m_{au} \\dot q_u` (eq. (13) [yd1]) (N, m).
+        K: nonlinear gain :math:`K(q_u)` of eq. (15) [bark0] (N, m, m).
         det_K: :math:`\\det K(q_u)` (N,).
-        H_d: Lyapunov function :math:`H_d(q, \\dot q)` of the set point in force (eq. tilhd).
-        U: storage function :math:`U(q, \\dot q, z_1)` of eq. u; along the continuous closed
-            loop :math:`\\dot U = -|y_d|^2_{K_P}` (eq. dotu).
+        H_d: Lyapunov function :math:`H_d(q, \\dot q)` of the set point in force (eq. (33) [tilhd]).
+        U: storage function :math:`U(q, \\dot q, z_1)` of eq. (28) [u]; along the continuous closed
+            loop :math:`\\dot U = -|y_d|^2_{K_P}` (eq. (29) [dotu]).
         q_star: set point in force at each sample (N, n).
         dissipation: :math:`\\int_0^t |y_d|^2_{K_P}\\, ds` integrated as an extra state
             (N,), when ``simulate(..., record_dissipation=True)``; else ``None``.
