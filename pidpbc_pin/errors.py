@@ -26,6 +26,7 @@ __all__ = [
     "ControlUnavailable",
     "EquilibriumError",
     "GainError",
+    "JointLimitWarning",
     "MeshNotFoundWarning",
     "MeshWarning",
     "MeshcatUnavailable",
@@ -305,6 +306,11 @@ class NotSelfContained(PidPbcError, ValueError):
             f"the HTML animation is not self-contained: it references {shown}{more}; "
             "only data: URIs are allowed"
         )
+
+
+class JointLimitWarning(PidPbcWarning):
+    """An initial state or set point outside the URDF joint limits, simulated because the
+    caller asked (``simulate(..., joint_limits="warn")``)."""
 
 
 class MeshWarning(PidPbcWarning):

@@ -523,3 +523,33 @@ def test_sampled_data_samples_between_ticks_lie_on_the_motion(ctrl):
     b = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=grid, control_period=T, max_step=0.005)
     for ts in t_mid:
         np.testing.assert_allclose(a.sample(ts).q, b.sample(ts).q, rtol=0, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------- joint limits
+def test_initial_state_and_set_points_outside_the_joint_limits_are_refused(ctrl):
+    """The inclined cart's rail is +-1 m (URDF <limit>): a start or a set point beyond it is
+    refused naming the coordinate and the limits; 'warn' simulates with a warning; 'ignore'
+    checks nothing. Just inside the limit is accepted."""
+    lo, hi = ctrl.robot.position_limits()
+    i = ctrl.robot.coordinate_names.index("cart")
+    assert np.isfinite(lo[i]) and np.isfinite(hi[i])
+    outside = np.array([0.1, hi[i] + 1e-6])
+    with pytest.raises(pp.ConfigurationError, match=r"q0: cart = .* outside its joint limits"):
+        pp.simulate(ctrl, outside, t_final=0.1, n_out=2)
+    with pytest.raises(pp.ConfigurationError, match=r"setpoints\[0\] q_star: cart"):
+        pp.simulate(ctrl, [0.1, 0.0], t_final=0.2, n_out=2, setpoints=[(0.1, [lo[i] - 0.5])])
+    inside = pp.simulate(ctrl, np.array([0.1, hi[i] - 1e-6]), t_final=0.05, n_out=2)
+    assert inside.success, inside.message
+    with pytest.warns(pp.JointLimitWarning, match="outside its joint limits"):
+        warned = pp.simulate(ctrl, outside, t_final=0.05, n_out=2, joint_limits="warn")
+    assert warned.q[0, i] == outside[i]
+    ignored = pp.simulate(ctrl, outside, t_final=0.05, n_out=2, joint_limits="ignore")
+    np.testing.assert_array_equal(ignored.q, warned.q)
+    with pytest.raises(pp.ConfigurationError, match="joint_limits must be one of"):
+        pp.simulate(ctrl, [0.1, 0.0], t_final=0.05, joint_limits=True)
+
+
+def test_a_continuous_joint_has_no_limit_to_refuse():
+    robot = pp.load_model("inertia_wheel_pendulum")
+    lo, hi = robot.position_limits()
+    assert np.all(np.isinf(lo)) and np.all(np.isinf(hi))

@@ -133,6 +133,7 @@ def simulate(
     seed: int | None = None,
     torque_limits: Any = None,
     engine: str = "pinocchio",
+    joint_limits: str = "refuse",
 ) -> Trajectory:
     """Simulate a robot in closed loop with a controller, from (q0, v0).
 
@@ -269,6 +270,11 @@ def simulate(
             :attr:`Trajectory.torque_saturation` counts the saturated samples (ticks with a
             ``control_period``) and gives the peak ratio |tau|/limit of the command.
         engine: ``"pinocchio"`` (physics engines register in ``engine.ENGINES``).
+        joint_limits: q0 and every set point must lie within the URDF position limits
+            (``Robot.position_limits``): ``"refuse"`` (default) raises a ConfigurationError
+            naming the coordinate, ``"warn"`` warns (``JointLimitWarning``) and simulates,
+            ``"ignore"`` does not check. The motion itself is not limited (Pinocchio has no
+            joint stops).
 
     Returns:
         The :class:`Trajectory`; check :attr:`Trajectory.status`.

@@ -362,6 +362,51 @@ def _flag(name: str, value: Any) -> bool:
     return bool(value)
 
 
+#: what ``simulate(..., joint_limits=...)`` accepts
+JOINT_LIMIT_MODES = ("refuse", "warn", "ignore")
+
+
+def _check_joint_limits(
+    robot: Any, q0: np.ndarray, q_star: Any, schedule: list[tuple[float, Any]], mode: Any
+) -> None:
+    """q0, the controller's q* and every set point inside the URDF position limits (``Robot.position_limits``).
+
+    ``mode="refuse"`` raises a ConfigurationError naming the coordinate, the value and the
+    limits; ``"warn"`` warns (:class:`~pidpbc_pin.errors.JointLimitWarning`) and goes on;
+    ``"ignore"`` checks nothing. Continuous joints and joints without usable limits have none.
+    """
+    if not isinstance(mode, str) or mode not in JOINT_LIMIT_MODES:
+        raise ConfigurationError(
+            f"joint_limits must be one of {', '.join(map(repr, JOINT_LIMIT_MODES))}, "
+            f"got {shown(mode)}"
+        )
+    if mode == "ignore":
+        return
+    lo, hi = robot.position_limits()
+    names = robot.coordinate_names
+    for label, q in (
+        ("q0", q0),
+        ("the controller's q_star", np.asarray(q_star, dtype=float)),
+        *((f"setpoints[{i}] q_star", qs) for i, (_, qs) in enumerate(schedule)),
+    ):
+        bad = np.flatnonzero((q < lo) | (q > hi))
+        if bad.size == 0:
+            continue
+        i = int(bad[0])
+        msg = (
+            f"{label}: {names[i]} = {q[i]:.6g} is outside its joint limits "
+            f"[{lo[i]:.6g}, {hi[i]:.6g}] (URDF <limit>); pass joint_limits='warn' or 'ignore' "
+            "to simulate it anyway"
+        )
+        if mode == "refuse":
+            raise ConfigurationError(msg)
+        import warnings
+
+        from ..errors import JointLimitWarning
+
+        warnings.warn(msg, JointLimitWarning, stacklevel=4)
+
+
 def make_options(
     ctrl: Any, q0: Any, v0: Any, t_final: Any, setpoints: Any, kw: dict[str, Any]
 ) -> Options:
@@ -394,6 +439,7 @@ def make_options(
             f"engine must be one of {', '.join(map(repr, ENGINE_NAMES))}, got {engine!r}"
         )
     schedule = _schedule(ctrl, setpoints, tf)
+    _check_joint_limits(robot, q0, ctrl.q_star, schedule, kw.get("joint_limits", "refuse"))
     grid = _grid(kw["t_eval"], kw["n_out"], tf)
     xi0 = _initial_state(ctrl, q0, v0, kw["xi0"], kw["z1_0"], kw["z2_0"])
     controllers = _controllers(ctrl, schedule)
