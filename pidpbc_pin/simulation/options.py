@@ -369,7 +369,8 @@ JOINT_LIMIT_MODES = ("refuse", "warn", "ignore")
 def _check_joint_limits(
     robot: Any, q0: np.ndarray, q_star: Any, schedule: list[tuple[float, Any]], mode: Any
 ) -> None:
-    """q0, the controller's q* and every set point inside the URDF position limits (``Robot.position_limits``).
+    """q0, the controller's q* and every set point inside the URDF position limits
+    (``Robot.position_limits``).
 
     ``mode="refuse"`` raises a ConfigurationError naming the coordinate, the value and the
     limits; ``"warn"`` warns (:class:`~pidpbc_pin.errors.JointLimitWarning`) and goes on;
