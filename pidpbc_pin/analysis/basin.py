@@ -355,22 +355,6 @@ def _check_positive(name: str, value: Any, unit: str) -> float:
     return val
 
 
-def check_vector(x: Any, n: int, what: str, names: Sequence[str] = ()) -> np.ndarray:
-    """A finite float64 vector (n,) (a copy), else ConfigurationError naming ``what``."""
-    if isinstance(x, (str, bytes, bool, np.bool_)) or x is None:
-        raise ConfigurationError(f"{what} must be {n} numbers, got {x!r:.60}")
-    try:
-        arr = np.array(x, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"{what} must be {n} numbers, got {x!r:.60}") from exc
-    if arr.shape != (n,):
-        extra = f" (coordinates {tuple(names)})" if names else ""
-        raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({n},){extra}")
-    if not np.all(np.isfinite(arr)):
-        raise ConfigurationError(f"{what} has non-finite entries")
-    return arr
-
-
 # ---------------------------------------------------------------------------- entry point
 def basin_map(
     ctrl: Any,
@@ -427,7 +411,7 @@ def basin_map(
     tolerance = _check_positive("tolerance", tolerance, "[rad]/[m]")
     q0, axes, values = grid_states(ctrl, grid)
     if v0 is not None:
-        v0 = check_vector(v0, robot.n, "v0", robot.coordinate_names)
+        v0 = np.array(robot.check_vector(v0, "v0"))
     kwargs.setdefault("n_out", 51)
     runs = simulate_many(ctrl, q0, v0, t_final=t_final, n_jobs=n_jobs, backend=backend, **kwargs)
     err = np.abs(runs.final_error).max(axis=1)
