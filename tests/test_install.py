@@ -38,7 +38,11 @@ PROBE = textwrap.dedent(
 
     def test_bundled_models_load():
         for name in pp.bundled_models():
-            assert pp.load_model(name).urdf_xml == models.urdf_path(name).read_text(), name
+            robot = pp.load_model(name)
+            assert robot.actuated_joints, name
+            shipped = models.urdf_path(name).read_text()
+            assert robot.urdf_xml == shipped, name
+            assert shipped == getattr(models, name)(), name
     """
 )
 
@@ -78,6 +82,10 @@ def test_pytest_runs_from_a_plain_install_and_from_the_source_tree(tmp_path):
     if proc.returncode != 0 and "Could not find a version that satisfies" in proc.stderr:
         pytest.skip("pip could not fetch the build backend (no package index reachable)")
     assert proc.returncode == 0, proc.stderr
+    from pidpbc_pin import models
+
+    shipped = sorted(p.name for p in (site / "pidpbc_pin" / "urdf").glob("*.urdf"))
+    assert shipped == sorted(f"{n}.urdf" for n in models.bundled_models())
     shutil.rmtree(src / "build", ignore_errors=True)
     script = _pytest_script()
     runs = [([sys.executable, "-m", "pytest"], src / "pidpbc_pin")]

@@ -3,11 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
-import shutil
-import subprocess
-import sys
-import textwrap
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -437,61 +432,3 @@ def test_papers_unshifted_V_N_differs_by_a_constant():
         printed = k * np.sin(qu - p.incline)
         diff = robot.coupling_potential(np.array([qu]))[0] - printed
         assert diff == pytest.approx(k * np.sin(p.incline), rel=1e-10)
-
-
-# ---------------------------------------------------------------------------- installation
-@pytest.mark.slow
-def test_non_editable_install_ships_the_urdf_files(tmp_path):
-    """Build and install a wheel into a directory; the package data must load from there."""
-    src = tmp_path / "src"
-    src.mkdir()
-    shutil.copy(REPO / "pyproject.toml", src)
-    if (REPO / "README.md").exists():
-        shutil.copy(REPO / "README.md", src)
-    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
-    shutil.copytree(REPO / "pidpbc_pin", src / "pidpbc_pin", ignore=ignore)
-    shutil.copytree(REPO / "urdf", src / "urdf", ignore=ignore)
-    target = tmp_path / "site"
-    cmd = [
-        sys.executable,
-        "-m",
-        "pip",
-        "install",
-        "--no-deps",
-        "--no-compile",
-        "--quiet",
-        "--disable-pip-version-check",
-        "--target",
-        str(target),
-        str(src),
-    ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
-    if proc.returncode != 0 and "Could not find a version that satisfies" in proc.stderr:
-        pytest.skip("pip could not fetch the build backend (no package index reachable)")
-    assert proc.returncode == 0, proc.stderr
-    shipped = sorted(p.name for p in (target / "pidpbc_pin" / "urdf").glob("*.urdf"))
-    assert shipped == sorted(f"{n}.urdf" for n in NAMES)
-    script = textwrap.dedent(
-        f"""
-        import pathlib, pidpbc_pin as pp
-        from pidpbc_pin import models
-        where = pathlib.Path(pp.__file__).resolve()
-        assert where.is_relative_to({str(target.resolve())!r}), where
-        for name in pp.bundled_models():
-            robot = pp.load_model(name)
-            assert robot.actuated_joints, name
-            assert models.urdf_path(name).read_text() == getattr(models, name)(), name
-        print("ok", len(pp.bundled_models()))
-        """
-    )
-    env = dict(os.environ, PYTHONPATH=str(target))
-    run = subprocess.run(
-        [sys.executable, "-c", script],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,
-        timeout=120,
-    )
-    assert run.returncode == 0, run.stderr
-    assert run.stdout.strip() == f"ok {len(NAMES)}"
