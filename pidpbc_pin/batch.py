@@ -20,7 +20,6 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 
 from __future__ import annotations
 
-import html
 import inspect
 import math
 import os
@@ -34,6 +33,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
 import numpy as np
 
 from .errors import ConfigurationError, PidPbcError, SimulationError
+from .reports import Result, Table
 from .robot import Robot
 from .simulation import STATUSES, Trajectory, simulate
 
@@ -107,7 +107,7 @@ class RunSummary:
 
 # ---------------------------------------------------------------------------- result table
 @dataclass(frozen=True, repr=False, eq=False)
-class BatchResult:
+class BatchResult(Result):
     """Result of :func:`simulate_many`: one row per run, in input order.
 
     Columns are NumPy arrays with one row per run (``len(result)`` rows). ``result[i]`` is
@@ -130,6 +130,9 @@ class BatchResult:
         workers: number of worker processes (or Dask worker threads) used.
         chunk_size: runs per task.
         elapsed: wall-clock time of the whole batch [s].
+
+    ``to_dict`` (every column, without the trajectories), ``to_json`` and the summaries come
+    from :class:`~pidpbc_pin.reports.Result`.
     """
 
     status: tuple[str, ...]
@@ -164,6 +167,9 @@ class BatchResult:
         "wall_time",
         "cpu_time",
     )
+    _FAILURES = 5  # failed runs whose messages the summary lists
+    _ROWS = 10  # runs the summary's table shows
+    _css = "pidpbc-batch"
 
     # ------------------------------------------------------------------ table protocol
     def __len__(self) -> int:
@@ -283,7 +289,7 @@ class BatchResult:
         cols["cpu_time"] = self.cpu_time
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="run"))
 
-    # ------------------------------------------------------------------ display
+    # ------------------------------------------------------------------ Result hooks
     def _stats(self) -> list[tuple[str, str]]:
         ok = self.success
         counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
@@ -314,53 +320,63 @@ class BatchResult:
             )
         return rows
 
-    def summary(self, failures: int = 5) -> str:
-        """A text summary: counts per status, cost, error and settling statistics of the
-        successful runs, and the messages of the first ``failures`` runs that did not
-        succeed."""
-        lines = [f"BatchResult for {self.robot_name!r}"]
-        lines += [f"  {k}: {v}" for k, v in self._stats()]
+    def _failures(self, failures: int) -> list[str]:
         bad = np.flatnonzero(~self.success)
-        for i in bad[:failures]:
-            lines.append(f"  run {i} ({self.status[i]}): {self.message[i]}")
+        lines = [f"  run {i} ({self.status[i]}): {self.message[i]}" for i in bad[:failures]]
         if bad.size > failures:
             lines.append(f"  ... and {bad.size - failures} more runs that did not succeed")
-        return "\n".join(lines)
+        return lines
 
-    def __str__(self) -> str:
-        return self.summary()
+    def _title(self) -> str:
+        return f"BatchResult for {self.robot_name!r}"
 
-    def __repr__(self) -> str:
-        counts = ", ".join(f"{k}={v}" for k, v in self.counts().items())
-        return (
-            f"BatchResult({self.robot_name!r}, N={len(self)}, {counts}, backend={self.backend!r})"
-        )
+    def _lines(self) -> list[str]:
+        return [f"  {k}: {v}" for k, v in self._stats()] + self._failures(self._FAILURES)
 
-    def _repr_html_(self, rows: int = 10) -> str:
-        esc = html.escape
-        head = "".join(
-            f"<tr><th style='text-align:left'>{esc(k)}</th><td>{esc(v)}</td></tr>"
-            for k, v in self._stats()
-        )
-        cells = []
-        for r in list(self)[:rows]:
-            cells.append(
-                f"<tr><td>{r.index}</td><td>{esc(r.status)}</td><td>{r.error_norm:.3g}</td>"
-                f"<td>{r.settling_time:.4g}</td>"
-                f"<td>{esc(np.array2string(r.peak_torque, precision=4))}</td>"
-                f"<td>{r.wall_time * 1e3:.3g}</td></tr>"
+    def _table(self) -> Table | None:
+        if not len(self):
+            return None
+        head = ("run", "status", "|error|", "settling [s]", "peak |tau|", "wall [ms]")
+        rows = tuple(
+            (
+                str(r.index),
+                r.status,
+                f"{r.error_norm:.3g}",
+                f"{r.settling_time:.4g}",
+                np.array2string(r.peak_torque, precision=4),
+                f"{r.wall_time * 1e3:.3g}",
             )
-        more = (
-            f"<p>... {len(self) - rows} more runs (<code>to_pandas()</code>)</p>"
-            if len(self) > rows
-            else ""
+            for r in list(self)[: self._ROWS]
         )
-        return (
-            f"<div><b>BatchResult</b> for <code>{esc(self.robot_name)}</code>"
-            f"<table>{head}</table><table><tr><th>run</th><th>status</th><th>|error|</th>"
-            f"<th>settling [s]</th><th>peak |tau|</th><th>wall [ms]</th></tr>"
-            f"{''.join(cells)}</table>{more}</div>"
-        )
+        return Table(head, rows)
+
+    def _footer(self) -> list[str]:
+        more = len(self) - self._ROWS
+        return [f"... {more} more runs (to_pandas())"] if more > 0 else []
+
+    def _repr_items(self) -> list[str]:
+        counts = ", ".join(f"{k}={v}" for k, v in self.counts().items())
+        return [repr(self.robot_name), f"N={len(self)}", counts, f"backend={self.backend!r}"]
+
+    def _content(self) -> dict[str, Any]:
+        return {
+            "actuated_names": self.actuated_names,
+            "runs": len(self),
+            "counts": self.counts(),
+            "backend": self.backend,
+            "workers": self.workers,
+            "chunk_size": self.chunk_size,
+            "elapsed": self.elapsed,
+            "status": self.status,
+            "message": self.message,
+            **{name: getattr(self, name) for name in self._COLUMNS},
+        }
+
+    def summary(self, failures: int = _FAILURES) -> str:
+        """A text summary: counts per status, cost, error and settling statistics of the
+        successful runs, the messages of the first ``failures`` runs that did not succeed,
+        and the rows of the first runs."""
+        return self._render([f"  {k}: {v}" for k, v in self._stats()] + self._failures(failures))
 
 
 # ---------------------------------------------------------------------------- the workers

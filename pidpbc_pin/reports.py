@@ -1,14 +1,30 @@
-"""The shared form of the library's check reports: results that carry their evidence.
+"""The shared form of the library's results: objects that carry their evidence.
+
+Every result of the checker, the gain checker, the analysis layer and the batch runner
+derives from :class:`Result`, which writes once, for all of them:
+
+* ``to_dict()``: a JSON-safe dict (``json.dumps`` takes it as is; NaN and infinities become
+  ``None``, arrays become lists of floats). Its first keys are the same for every result
+  (:data:`SHARED_KEYS`): ``result`` (the class name), ``robot`` (the robot's name) and
+  ``coordinate_names`` (the coordinate order q = (q_u, q_a), or ``None`` for a table over
+  several orders); a result resting on seeded samples adds ``samples``, ``seed`` and
+  ``domain`` (``{"lower": [...], "upper": [...]}``, :data:`EVIDENCE_KEYS`); the rest are the
+  result's own;
+* ``to_json()``: that dict as standard JSON text;
+* ``summary()`` (and ``str(result)``, ``print(result)``): plain text with the numbers and
+  their units; ``_repr_html_()``: the same content for notebooks;
+* ``repr(result)``: one short line.
+
+A result class supplies hooks only: :meth:`Result._title`, :meth:`Result._lines`,
+:meth:`Result._table`, :meth:`Result._pre`, :meth:`Result._footer` (what the summary shows),
+:meth:`Result._content` (its own ``to_dict`` entries) and :meth:`Result._repr_items`.
 
 :class:`~pidpbc_pin.AssumptionReport` (:func:`~pidpbc_pin.check_assumptions`, A1-A4, A6,
 A8, A9) and :class:`~pidpbc_pin.GainReport` (:meth:`~pidpbc_pin.PIDPBC.check_gains`, A5,
-A7, Lemma 1) are frozen dataclasses built on :class:`CheckReport`: a tuple of
-:class:`AssumptionResult` (verdict, relative residual, tolerance, worst sampled
-configuration, message) and the seeded samples of the box they rest on. The mixin writes,
-once for both, the look-up by name (``report["A2"]``), iteration, the text table
-(``print(report)``), the notebook table (``_repr_html_``), the JSON summary (``to_dict``,
-keys ``robot``, ``coordinate_names``, ``samples``, ``seed``, ``domain``, ``results`` plus
-each report's own) and ``raise_if_failed``.
+A7, Lemma 1) are frozen dataclasses built on :class:`CheckReport`, a :class:`Result` made of
+a tuple of :class:`AssumptionResult` (verdict, relative residual, tolerance, worst sampled
+configuration, message) and the seeded samples of the box they rest on; it adds the look-up
+by name (``report["A2"]``), iteration and ``raise_if_failed``.
 
 A numerical check is evidence on samples, not a proof: every rendering says which domain
 and how many samples it rests on.
@@ -17,7 +33,9 @@ and how many samples it rests on.
 from __future__ import annotations
 
 import html
-from collections.abc import Iterable, Iterator, Sequence
+import json
+import math
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
@@ -25,12 +43,264 @@ import numpy as np
 
 from .errors import ConfigurationError, PidPbcError
 
-__all__ = ["AssumptionResult", "CheckReport", "check_fields", "domain_text"]
+__all__ = [
+    "EVIDENCE_KEYS",
+    "SHARED_KEYS",
+    "AssumptionResult",
+    "CheckReport",
+    "Result",
+    "Table",
+    "check_fields",
+    "domain_text",
+    "evidence",
+    "evidence_text",
+    "jsonable",
+]
 
-#: Colours of a verdict in the notebook table (holds, fails).
+#: Keys that open every result's ``to_dict()``, in this order.
+SHARED_KEYS = ("result", "robot", "coordinate_names")
+#: Keys of the seeded samples a result rests on (when it rests on samples).
+EVIDENCE_KEYS = ("samples", "seed", "domain")
+
+#: Colours of a verdict in the notebook tables (holds, fails).
 _COLOURS = ("#1a7f37", "#cf222e")
 
 
+# ---------------------------------------------------------------------------- JSON
+def jsonable(x: object) -> Any:
+    """``x`` as plain JSON values: dicts with str keys, lists, str, bool, int, float, None.
+
+    NumPy arrays and scalars become lists and Python numbers (float64 values exactly: JSON
+    text written by ``json.dumps`` reads back to the same floats); non-finite floats (NaN,
+    +-inf) become ``None``; tuples become lists; an object with a ``to_dict()`` method (a
+    :class:`Result`, an :class:`AssumptionResult`) becomes that dict.
+
+    Raises:
+        TypeError: a value of another type (the message names it).
+    """
+    if x is None or isinstance(x, str):
+        return x
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        val = float(x)
+        return val if math.isfinite(val) else None
+    if isinstance(x, np.ndarray):
+        return jsonable(x.tolist())
+    if isinstance(x, Mapping):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    to_dict = getattr(x, "to_dict", None)
+    if callable(to_dict):
+        return jsonable(to_dict())
+    raise TypeError(f"cannot write a {type(x).__name__} as JSON: {x!r:.60}")
+
+
+def _box(domain: tuple[np.ndarray, np.ndarray] | None) -> dict[str, Any] | None:
+    """A box (lower, upper) as ``{"lower": [...], "upper": [...]}``."""
+    if domain is None:
+        return None
+    lo, hi = domain
+    return {
+        "lower": jsonable(np.asarray(lo, dtype=float)),
+        "upper": jsonable(np.asarray(hi, dtype=float)),
+    }
+
+
+def evidence(
+    samples: int, seed: int, domain: tuple[np.ndarray, np.ndarray] | None
+) -> dict[str, Any]:
+    """The :data:`EVIDENCE_KEYS` entries of ``to_dict`` for a result resting on ``samples``
+    seeded samples (seed ``seed``) of the box ``domain`` (lower, upper)."""
+    return {"samples": int(samples), "seed": int(seed), "domain": _box(domain)}
+
+
+def domain_text(
+    names: Sequence[str], domain: tuple[np.ndarray, np.ndarray], limit: int | None = None
+) -> str:
+    """``"q1 in [lo, hi], ..."`` for a sampling box; at most ``limit`` coordinates listed."""
+    lo, hi = domain
+    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, lo, hi, strict=False)]
+    if limit is not None and len(parts) > limit:
+        parts = parts[:limit] + [f"... ({len(names)} coordinates)"]
+    return ", ".join(parts)
+
+
+def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
+    if x is None:
+        return "-"
+    text = "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
+    if width is not None and len(text) > width:
+        text = text[: width - 4] + " ...]"
+    return text
+
+
+# ---------------------------------------------------------------------------- rendering
+@dataclass(frozen=True)
+class Table:
+    """A table of a result's summary, rendered as aligned text and as an HTML table.
+
+    Attributes:
+        head: the column titles.
+        rows: the cells, one tuple of str per row.
+        verdict: index of the column whose cells are verdicts ("yes" in green, anything
+            else in red in HTML), or ``None``.
+        tips: a tooltip per row for its first cell in HTML (``()``: none).
+    """
+
+    head: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    verdict: int | None = None
+    tips: tuple[str, ...] = ()
+
+    def text(self) -> list[str]:
+        """Aligned columns (the last one unpadded), a rule under the titles."""
+        k = len(self.head) - 1
+        widths = [max([len(self.head[i]), *(len(r[i]) for r in self.rows)]) for i in range(k)]
+
+        def line(cells: Sequence[str]) -> str:
+            return "  ".join(
+                [*(f"{c:<{w}}" for c, w in zip(cells, widths, strict=False)), cells[k]]
+            )
+
+        rule = ["-" * w for w in widths] + ["-" * len(self.head[k])]
+        return [line(self.head), line(rule), *(line(r) for r in self.rows)]
+
+    def html(self) -> str:
+        """An HTML ``<table>``: one header row, then one row per entry."""
+        esc = html.escape
+        out = ["<table>", "<thead><tr>" + "".join(f"<th>{esc(h)}</th>" for h in self.head)]
+        out.append("</tr></thead>")
+        out.append("<tbody>")
+        for j, row in enumerate(self.rows):
+            cells = []
+            for i, c in enumerate(row):
+                attr = ""
+                if i == 0 and self.tips:
+                    attr = f" title='{esc(self.tips[j])}'"
+                elif i == self.verdict:
+                    colour = _COLOURS[0] if c.lower() == "yes" else _COLOURS[1]
+                    attr = f" style='color:{colour}'"
+                cells.append(f"<td{attr}>{esc(c)}</td>")
+            out.append("<tr>" + "".join(cells) + "</tr>")
+        out += ["</tbody>", "</table>"]
+        return "\n".join(out)
+
+
+class Result:
+    """Root of every result: JSON export, text and notebook summaries, a short repr.
+
+    Subclasses (frozen dataclasses with ``repr=False``) supply the hooks below; the public
+    methods are written here only. The shared keys of :meth:`to_dict` come from the
+    attributes ``robot_name`` and ``coordinate_names`` (override :meth:`_robot_name`,
+    :meth:`_coordinate_names` where a result keeps them elsewhere).
+    """
+
+    #: CSS class of the notebook block
+    _css: ClassVar[str] = "pidpbc-result"
+
+    # ------------------------------------------------------------------ hooks
+    def _robot_name(self) -> str:
+        return str(getattr(self, "robot_name", ""))
+
+    def _coordinate_names(self) -> tuple[str, ...] | None:
+        return tuple(getattr(self, "coordinate_names", ()))
+
+    def _content(self) -> dict[str, Any]:
+        """The result's own ``to_dict`` entries (NumPy values allowed: :func:`jsonable`
+        converts them)."""
+        return {}
+
+    def _title(self) -> str:
+        """First line of the summary ("" for none)."""
+        return ""
+
+    def _lines(self) -> list[str]:
+        """Lines of the summary after the title (a list item each in HTML)."""
+        return []
+
+    def _table(self) -> Table | None:
+        """The summary's table, after the lines."""
+        return None
+
+    def _pre(self) -> list[str]:
+        """Preformatted lines after the table (``<pre>`` in HTML)."""
+        return []
+
+    def _footer(self) -> list[str]:
+        """Closing lines: the evidence the result rests on (emphasised in HTML)."""
+        return []
+
+    def _repr_items(self) -> list[str]:
+        """The parts of ``repr`` inside the parentheses."""
+        return [repr(self._robot_name())]
+
+    # ------------------------------------------------------------------ export
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable dict: the :data:`SHARED_KEYS`, then the result's own entries
+        (``json.dumps(result.to_dict())`` works; NaN and infinities are ``None``)."""
+        names = self._coordinate_names()
+        head: dict[str, Any] = {
+            "result": type(self).__name__,
+            "robot": self._robot_name(),
+            "coordinate_names": None if names is None else list(names),
+        }
+        content = self._content()
+        clash = sorted(set(head) & set(content))
+        if clash:  # pragma: no cover - a subclass bug, caught by the tests of every result
+            raise TypeError(f"{type(self).__name__}._content() redefines {clash}")
+        return jsonable({**head, **content})
+
+    def to_json(self, indent: int | None = None) -> str:
+        """:meth:`to_dict` as standard JSON text (no NaN)."""
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    # ------------------------------------------------------------------ rendering
+    def summary(self) -> str:
+        """Plain text: title, lines, table, preformatted block, then the evidence."""
+        return self._render(self._lines())
+
+    def _render(self, lines: list[str]) -> str:
+        """The summary's text with ``lines`` after the title."""
+        title = self._title()
+        table = self._table()
+        out = [title] if title else []
+        out += lines
+        out += table.text() if table is not None else []
+        out += self._pre()
+        foot = self._footer()
+        return "\n".join(out + ([""] + foot if foot else []))
+
+    def __str__(self) -> str:
+        return self.summary()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({', '.join(self._repr_items())})"
+
+    def _repr_html_(self) -> str:
+        esc = html.escape
+        out = [f"<div class='{self._css}'>"]
+        title = self._title()
+        if title:
+            out.append(f"<p>{esc(title)}</p>")
+        lines = self._lines()
+        if lines:
+            out.append("<ul>" + "".join(f"<li>{esc(x.strip())}</li>" for x in lines) + "</ul>")
+        table = self._table()
+        if table is not None:
+            out.append(table.html())
+        pre = self._pre()
+        if pre:
+            out.append(f"<pre>{esc(chr(10).join(pre))}</pre>")
+        out += [f"<p><em>{esc(x)}</em></p>" for x in self._footer()]
+        out.append("</div>")
+        return "\n".join(out)
+
+
+# ---------------------------------------------------------------------------- check reports
 @dataclass(frozen=True)
 class AssumptionResult:
     """Outcome of one assumption or condition.
@@ -63,46 +333,28 @@ class AssumptionResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict (``worst_q`` as a list or ``None``)."""
-        return {
-            "name": self.name,
-            "description": self.description,
-            "holds": bool(self.holds),
-            "residual": float(self.residual),
-            "tolerance": float(self.tolerance),
-            "sense": self.sense,
-            "structural": bool(self.structural),
-            "worst_q": None if self.worst_q is None else [float(x) for x in self.worst_q],
-            "message": self.message,
-        }
+        return jsonable(
+            {
+                "name": self.name,
+                "description": self.description,
+                "holds": self.holds,
+                "residual": self.residual,
+                "tolerance": self.tolerance,
+                "sense": self.sense,
+                "structural": self.structural,
+                "worst_q": self.worst_q,
+                "message": self.message,
+            }
+        )
 
 
-def domain_text(
-    names: Sequence[str], domain: tuple[np.ndarray, np.ndarray], limit: int | None = None
-) -> str:
-    """``"q1 in [lo, hi], ..."`` for a sampling box; at most ``limit`` coordinates listed."""
-    lo, hi = domain
-    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, lo, hi, strict=False)]
-    if limit is not None and len(parts) > limit:
-        parts = parts[:limit] + [f"... ({len(names)} coordinates)"]
-    return ", ".join(parts)
-
-
-def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
-    if x is None:
-        return "-"
-    text = "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
-    if width is not None and len(text) > width:
-        text = text[: width - 4] + " ...]"
-    return text
-
-
-def _fail(cls: str, field: str, expected: str, value: Any) -> ConfigurationError:
+def _fail(cls: str, field: str, expected: str, value: object) -> ConfigurationError:
     return ConfigurationError(
         f"{cls}({field}=...) must be {expected}, got {type(value).__name__} {value!r:.60}"
     )
 
 
-def check_fields(report: Any) -> None:
+def check_fields(report: CheckReport) -> None:
     """The common fields of a report, or a ConfigurationError naming the first bad one."""
     cls = type(report).__name__
     results = report.results
@@ -124,8 +376,24 @@ def check_fields(report: Any) -> None:
         raise _fail(cls, "robot_name", "a str", report.robot_name)
 
 
+def evidence_text(
+    samples: int,
+    seed: int,
+    names: Sequence[str],
+    domain: tuple[np.ndarray, np.ndarray] | None,
+    *,
+    also: str = "",
+    limit: int | None = None,
+) -> str:
+    """``"Evidence on N seeded samples[ and also] (seed S) of the domain ...; not a proof."``,
+    the closing line of every result that rests on samples (``domain`` ``None``: none
+    named)."""
+    box = "" if domain is None else f" of the domain {domain_text(names, domain, limit)}"
+    return f"Evidence on {samples} seeded samples{also} (seed {seed}){box}; not a proof."
+
+
 @dataclass(frozen=True, repr=False)
-class CheckReport:
+class CheckReport(Result):
     """Base of the check reports (frozen dataclasses that add their own fields after these).
 
     Attributes:
@@ -136,8 +404,8 @@ class CheckReport:
         robot_name: name of the robot.
         coordinate_names: joint of each coordinate, order ``q = (q_u, q_a)``.
 
-    Hooks:
-    :meth:`_title` (the heading), :meth:`_verdict` (the overall verdict's name and value),
+    Hooks (besides those of :class:`Result`):
+    :meth:`_verdict` (the overall verdict's name and value),
     :meth:`_notes` (extra footer lines), :meth:`_extra_dict` (extra ``to_dict`` keys),
     :meth:`_failure` (the exception for a failed result).
     """
@@ -210,27 +478,26 @@ class CheckReport:
             if not r.holds:
                 raise self._failure(r)
 
-    # ------------------------------------------------------------------ rendering
-    def __repr__(self) -> str:
+    # ------------------------------------------------------------------ Result hooks
+    def _repr_items(self) -> list[str]:
         key, value, _ = self._verdict()
         verdicts = " ".join(f"{r.name}={'yes' if r.holds else 'no'}" for r in self.results)
-        return (
-            f"{type(self).__name__}({self.robot_name!r}, {key}={value}, {verdicts}, "
-            f"samples={self.samples}, seed={self.seed})"
-        )
-
-    def _footer(self) -> str:
-        box = domain_text(self.coordinate_names, self.domain, 6)
-        lines = [
-            self._verdict()[2],
-            f"Evidence on {self.samples} seeded samples (seed {self.seed}) of the domain "
-            f"{box}; not a proof.",
+        return [
+            repr(self.robot_name),
+            f"{key}={value}",
+            verdicts,
+            f"samples={self.samples}",
+            f"seed={self.seed}",
         ]
-        return "\n".join(lines + self._notes())
 
-    def __str__(self) -> str:
-        cols = ("assumption", "holds", "residual", "tolerance", "worst q", "message")
-        rows = [
+    def _footer(self) -> list[str]:
+        evidence = evidence_text(
+            self.samples, self.seed, self.coordinate_names, self.domain, limit=6
+        )
+        return [self._verdict()[2], evidence, *self._notes()]
+
+    def _table(self) -> Table:
+        rows = tuple(
             (
                 r.name,
                 "yes" if r.holds else "NO",
@@ -240,54 +507,14 @@ class CheckReport:
                 r.message,
             )
             for r in self.results
-        ]
-        widths = [max(len(cols[i]), *(len(row[i]) for row in rows)) for i in range(5)]
-        fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
-        lines = [
-            self._title(),
-            fmt.format(*cols),
-            "  ".join("-" * w for w in widths) + "  " + "-" * 7,
-        ]
-        lines += [fmt.format(*row) for row in rows]
-        return "\n".join(lines + ["", self._footer()])
+        )
+        head = ("assumption", "holds", "residual", "tolerance", "worst q", "message")
+        return Table(head, rows, verdict=1, tips=tuple(r.description for r in self.results))
 
-    def _repr_html_(self) -> str:
-        esc = html.escape
-        out = [
-            f"<div class='{self._css}'>",
-            f"<p>{esc(self._title())}</p>",
-            "<table>",
-            "<thead><tr><th>assumption</th><th>holds</th><th>residual</th><th>tolerance</th>"
-            "<th>worst q</th><th>message</th></tr></thead>",
-            "<tbody>",
-        ]
-        for r in self.results:
-            out.append(
-                "<tr>"
-                f"<td title='{esc(r.description)}'>{esc(r.name)}</td>"
-                f"<td style='color:{_COLOURS[0] if r.holds else _COLOURS[1]}'>"
-                f"{'yes' if r.holds else 'no'}</td>"
-                f"<td>{r.residual:.3g}</td>"
-                f"<td>{esc(r.sense)} {r.tolerance:.0e}</td>"
-                f"<td>{esc(_fmt_vec(r.worst_q))}</td>"
-                f"<td>{esc(r.message)}</td>"
-                "</tr>"
-            )
-        out += ["</tbody>", "</table>"]
-        out += [f"<p>{esc(line)}</p>" for line in self._footer().split("\n")]
-        out.append("</div>")
-        return "\n".join(out)
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary (``json.dumps(report.to_dict())``)."""
-        lo, hi = self.domain
+    def _content(self) -> dict[str, Any]:
         key, value, _ = self._verdict()
         return {
-            "robot": self.robot_name,
-            "coordinate_names": list(self.coordinate_names),
-            "samples": int(self.samples),
-            "seed": int(self.seed),
-            "domain": {"lower": [float(x) for x in lo], "upper": [float(x) for x in hi]},
+            **evidence(self.samples, self.seed, self.domain),
             **self._extra_dict(),
             key: bool(value),
             "results": [r.to_dict() for r in self.results],

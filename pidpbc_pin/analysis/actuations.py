@@ -8,7 +8,6 @@ residual and worst configuration.
 
 from __future__ import annotations
 
-import html
 import itertools
 import math
 import os
@@ -19,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ActuationError, ConfigurationError, PidPbcError
+from ..reports import Result, Table, jsonable
 
 __all__ = ["MAX_SUBSETS", "ActuationChoice", "ActuationTable", "find_actuations"]
 
@@ -56,22 +56,24 @@ class ActuationChoice:
     report: Any
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary (without the full report)."""
-        return {
-            "actuated": list(self.actuated),
-            "coordinates": list(self.coordinate_names),
-            "in_class": self.in_class,
-            "failed": list(self.failed),
-            "first_failure": self.first_failure,
-            "residual": None if math.isnan(self.residual) else float(self.residual),
-            "tolerance": None if math.isnan(self.tolerance) else float(self.tolerance),
-            "worst_q": None if self.worst_q is None else [float(x) for x in self.worst_q],
-            "message": self.message,
-        }
+        """JSON-serialisable summary (without the full report; NaN written as ``None``)."""
+        return jsonable(
+            {
+                "actuated": self.actuated,
+                "coordinate_names": self.coordinate_names,
+                "in_class": self.in_class,
+                "failed": self.failed,
+                "first_failure": self.first_failure,
+                "residual": self.residual,
+                "tolerance": self.tolerance,
+                "worst_q": self.worst_q,
+                "message": self.message,
+            }
+        )
 
 
 @dataclass(frozen=True, repr=False)
-class ActuationTable:
+class ActuationTable(Result):
     """Result of :func:`find_actuations`: one :class:`ActuationChoice` per subset, in order
     of size then tree order.
 
@@ -83,7 +85,12 @@ class ActuationTable:
         samples, seed: of every checker run (the default domain of each choice, or
             ``domain``).
         choices: the rows.
+
+    Summaries, ``to_dict`` and ``to_json`` come from :class:`~pidpbc_pin.reports.Result`;
+    its ``coordinate_names`` is ``None`` (each choice has its own order).
     """
+
+    _css = "pidpbc-actuations"
 
     robot_name: str
     joints: tuple[str, ...]
@@ -104,86 +111,63 @@ class ActuationTable:
         """The choices that put the robot in the class."""
         return [c for c in self.choices if c.in_class]
 
-    def __repr__(self) -> str:
+    # ------------------------------------------------------------------ Result hooks
+    def _coordinate_names(self) -> tuple[str, ...] | None:
+        return None
+
+    def _repr_items(self) -> list[str]:
+        return [
+            repr(self.robot_name),
+            f"{len(self.choices)} subsets",
+            f"{len(self.in_class)} in class",
+            f"samples={self.samples}",
+            f"seed={self.seed}",
+        ]
+
+    def _row(self, c: ActuationChoice) -> tuple[str, str, str, str]:
+        if c.in_class:
+            extra = ", ".join(f"{a} {'yes' if c.report[a].holds else 'no'}" for a in ("A8", "A9"))
+            return (", ".join(c.actuated), "yes", "-", extra)
+        if c.report is None:
+            return (", ".join(c.actuated), "no", "-", c.message)
+        where = (
+            ""
+            if c.worst_q is None
+            else " at q = " + np.array2string(c.worst_q, precision=3, separator=", ")
+        )
         return (
-            f"ActuationTable({self.robot_name!r}, {len(self.choices)} subsets, "
-            f"{len(self.in_class)} in class, samples={self.samples}, seed={self.seed})"
+            ", ".join(c.actuated),
+            "no",
+            f"{c.first_failure}: {c.residual:.3g} > {c.tolerance:.3g}",
+            c.message + where,
         )
 
-    def _rows(self) -> list[tuple[str, str, str, str]]:
-        rows = []
-        for c in self.choices:
-            if c.in_class:
-                extra = ", ".join(
-                    f"{a} {'yes' if c.report[a].holds else 'no'}" for a in ("A8", "A9")
-                )
-                rows.append((", ".join(c.actuated), "yes", "-", extra))
-            elif c.report is None:
-                rows.append((", ".join(c.actuated), "no", "-", c.message))
-            else:
-                where = (
-                    ""
-                    if c.worst_q is None
-                    else " at q = " + np.array2string(c.worst_q, precision=3, separator=", ")
-                )
-                rows.append(
-                    (
-                        ", ".join(c.actuated),
-                        "no",
-                        f"{c.first_failure}: {c.residual:.3g} > {c.tolerance:.3g}",
-                        c.message + where,
-                    )
-                )
-        return rows
-
-    def _header(self) -> str:
+    def _title(self) -> str:
         return (
             f"Actuation choices of {self.robot_name!r}: {len(self.joints)} movable joints "
             f"({', '.join(self.joints)}), subsets of 1 to {self.max_actuated} of "
             f"{', '.join(self.candidates)}"
         )
 
-    def _footer(self) -> str:
-        return (
+    def _table(self) -> Table:
+        head = ("actuated", "in class", "first failure", "details")
+        return Table(head, tuple(self._row(c) for c in self.choices), verdict=1)
+
+    def _footer(self) -> list[str]:
+        return [
             f"{len(self.choices)} subsets checked, {len(self.in_class)} in the class "
             f"(A1-A4, A6). Evidence on {self.samples} seeded samples (seed {self.seed}) per "
             "choice; not a proof."
-        )
-
-    def __str__(self) -> str:
-        rows = self._rows()
-        width = max([len("actuated")] + [len(r[0]) for r in rows])
-        fw = max([len("first failure")] + [len(r[2]) for r in rows])
-        lines = [
-            self._header(),
-            f"  {'actuated':<{width}}  in class  {'first failure':<{fw}}  details",
         ]
-        lines += [f"  {a:<{width}}  {b:<8}  {c:<{fw}}  {d}" for a, b, c, d in rows]
-        return "\n".join(lines + ["", self._footer()])
 
-    def _repr_html_(self) -> str:
-        esc = html.escape
-        body = "".join(
-            f"<tr><td>{esc(a)}</td><td style='color:{'#1a7f37' if b == 'yes' else '#cf222e'}'>"
-            f"{b}</td><td>{esc(c)}</td><td>{esc(d)}</td></tr>"
-            for a, b, c, d in self._rows()
-        )
-        return (
-            f"<div class='pidpbc-actuations'><p>{esc(self._header())}</p><table><thead><tr>"
-            "<th>actuated</th><th>in class</th><th>first failure</th><th>details</th></tr>"
-            f"</thead><tbody>{body}</tbody></table><p>{esc(self._footer())}</p></div>"
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary."""
+    def _content(self) -> dict[str, Any]:
         return {
-            "robot": self.robot_name,
-            "joints": list(self.joints),
-            "candidates": list(self.candidates),
-            "max_actuated": self.max_actuated,
             "samples": self.samples,
             "seed": self.seed,
-            "in_class": [list(c.actuated) for c in self.in_class],
+            "joints": self.joints,
+            "candidates": self.candidates,
+            "max_actuated": self.max_actuated,
+            "in_class": [c.actuated for c in self.in_class],
             "choices": [c.to_dict() for c in self.choices],
         }
 

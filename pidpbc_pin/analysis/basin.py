@@ -22,7 +22,6 @@ Lyapunov function, and every one of its states should be ``"converged"`` on a ma
 
 from __future__ import annotations
 
-import html
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import ActuationError, ConfigurationError
+from ..reports import Result
 
 __all__ = ["BASIN_OUTCOMES", "MAX_GRID_POINTS", "BasinMap", "basin_map"]
 
@@ -70,7 +70,7 @@ def _as_matrix(x: Any, what: str, cols: int | None = None) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- result
 @dataclass(frozen=True, repr=False, eq=False)
-class BasinMap:
+class BasinMap(Result):
     """Result of :func:`basin_map`: the outcome of every initial state of a grid.
 
     Attributes:
@@ -85,7 +85,14 @@ class BasinMap:
         values: the grid values along each axis (same order as ``axes``).
         coordinate_names: the coordinate order.
         elapsed: wall-clock time of the batch [s].
+        messages: (N,) the simulations' messages.
+        robot_name: the controller's robot.
+
+    Summaries, ``to_dict`` (without the points; ``to_pandas`` has them) and ``to_json``
+    come from :class:`~pidpbc_pin.reports.Result`.
     """
+
+    _css = "pidpbc-basin"
 
     controller: str
     q_star: np.ndarray
@@ -101,6 +108,7 @@ class BasinMap:
     coordinate_names: tuple[str, ...] = ()
     elapsed: float = float("nan")
     messages: tuple[str, ...] = field(default=())
+    robot_name: str = ""
 
     def __post_init__(self) -> None:
         if not isinstance(self.controller, str):
@@ -196,17 +204,19 @@ class BasinMap:
         cols["error"] = self.error
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="point"))
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary (without the points)."""
+    def _content(self) -> dict[str, Any]:
         return {
             "controller": self.controller,
+            "q_star": self.q_star,
             "points": len(self),
-            "shape": list(self.shape),
-            "axes": list(self.axes),
+            "shape": self.shape,
+            "axes": self.axes,
+            "values": self.values,
             "counts": self.counts(),
             "fraction": self.fraction,
-            "t_final": float(self.t_final),
-            "tolerance": float(self.tolerance),
+            "t_final": self.t_final,
+            "tolerance": self.tolerance,
+            "elapsed": self.elapsed,
         }
 
     # ------------------------------------------------------------------ display
@@ -230,35 +240,27 @@ class BasinMap:
         rows += ["    " + "".join(sym[:, j]) for j in range(self.shape[1] - 1, -1, -1)]
         return rows
 
+    def _title(self) -> str:
+        return f"Basin map of {self.controller}"
+
     def _lines(self) -> list[str]:
-        c = self.counts()
         over = (
             " x ".join(f"{a} ({len(v)})" for a, v in zip(self.axes, self.values, strict=True))
             if self.axes
             else "an explicit array of initial states"
         )
-        lines = [
-            f"Basin map of {self.controller}",
+        counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
+        return [
             f"  {len(self)} initial states over {over}",
-            "  " + ", ".join(f"{k} {v}" for k, v in c.items()) + f": {self.fraction:.1%} converged",
+            f"  {counts}: {self.fraction:.1%} converged",
             f"  {self.criterion()}",
         ]
-        return lines + self._char_map()
 
-    def __str__(self) -> str:
-        return "\n".join(self._lines())
+    def _pre(self) -> list[str]:
+        return self._char_map()
 
-    def __repr__(self) -> str:
-        return f"BasinMap({self.controller}, points={len(self)}, fraction={self.fraction:.3g})"
-
-    def _repr_html_(self) -> str:
-        lines = self._lines()
-        items = "".join(f"<li>{html.escape(x.strip())}</li>" for x in lines[1:4])
-        pre = "\n".join(lines[4:])
-        grid = f"<pre>{html.escape(pre)}</pre>" if pre else ""
-        return (
-            f"<div class='pidpbc-basin'><p>{html.escape(lines[0])}</p><ul>{items}</ul>{grid}</div>"
-        )
+    def _repr_items(self) -> list[str]:
+        return [self.controller, f"points={len(self)}", f"fraction={self.fraction:.3g}"]
 
     def plot(
         self,
@@ -435,4 +437,5 @@ def basin_map(
         coordinate_names=tuple(robot.coordinate_names),
         elapsed=runs.elapsed,
         messages=runs.message,
+        robot_name=robot.name,
     )

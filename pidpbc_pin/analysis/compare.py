@@ -20,7 +20,6 @@ Every run is seeded and deterministic: the same call gives the same table.
 
 from __future__ import annotations
 
-import html
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -31,6 +30,7 @@ import numpy as np
 
 from .. import validation
 from ..errors import ConfigurationError, PidPbcError
+from ..reports import SHARED_KEYS, Result, Table
 from .basin import BasinMap, basin_map
 
 __all__ = [
@@ -289,7 +289,7 @@ _COLUMNS = (
 
 
 @dataclass(frozen=True, repr=False, eq=False)
-class Comparison:
+class Comparison(Result):
     """Result of :func:`compare`: one :class:`ComparisonRow` per controller.
 
     Attributes:
@@ -299,7 +299,14 @@ class Comparison:
         regions: label -> :class:`~pidpbc_pin.RegionEstimate` (when certified).
         robust_labels: the robustness runs' labels, in order.
         robust_outcomes: label -> per-run outcome (True converged) of those runs.
+        robot_name, coordinate_names: the controllers' robot and its coordinate order.
+
+    Summaries, ``to_dict`` (the :data:`~pidpbc_pin.reports.SHARED_KEYS`, then one entry per
+    controller under its label, which therefore may not be one of those keys) and
+    ``to_json`` come from :class:`~pidpbc_pin.reports.Result`.
     """
+
+    _css = "pidpbc-compare"
 
     rows: tuple[ComparisonRow, ...]
     scenarios: Scenarios
@@ -307,6 +314,8 @@ class Comparison:
     regions: dict[str, Any] = field(default_factory=dict)
     robust_labels: tuple[str, ...] = ()
     robust_outcomes: dict[str, tuple[bool, ...]] = field(default_factory=dict)
+    robot_name: str = ""
+    coordinate_names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if (
@@ -317,6 +326,12 @@ class Comparison:
             raise ConfigurationError(
                 "Comparison is made by pp.compare(controllers, scenarios); got rows "
                 f"{self.rows!r:.40} and scenarios {self.scenarios!r:.40}"
+            )
+        taken = [r.label for r in self.rows if r.label in SHARED_KEYS]
+        if taken:
+            raise ConfigurationError(
+                f"Comparison label {taken[0]!r} is a key of every result's to_dict(); "
+                f"labels may be anything but {', '.join(map(repr, SHARED_KEYS))}"
             )
 
     def __getitem__(self, label: str) -> ComparisonRow:
@@ -364,34 +379,31 @@ class Comparison:
             recs.append(rec)
         return pd.DataFrame(recs).set_index("controller")
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable table."""
-
-        def clean(x: Any) -> Any:
-            return None if isinstance(x, float) and not math.isfinite(x) else x
-
+    # ------------------------------------------------------------------ Result hooks
+    def _content(self) -> dict[str, Any]:
+        """One entry per controller, under its label."""
         return {
             r.label: {
-                "settling_time": clean(float(r.settling_time)),
-                "overshoot_pct": clean(float(r.overshoot)),
-                "peak_torque": [clean(float(v)) for v in r.peak_torque],
-                "final_error": clean(float(r.final_error)),
+                "settling_time": r.settling_time,
+                "overshoot_pct": r.overshoot,
+                "peak_torque": r.peak_torque,
+                "final_error": r.final_error,
                 "nominal_converged": r.nominal_converged,
                 "nominal_runs": r.nominal_runs,
-                "region_fraction": clean(float(r.region_fraction)),
-                "basin_fraction": clean(float(r.basin_fraction)),
-                "robust_success": clean(float(r.robust_success)),
-                "robust_by_kind": {k: clean(float(v)) for k, v in r.robust_by_kind.items()},
+                "region_fraction": r.region_fraction,
+                "basin_fraction": r.basin_fraction,
+                "robust_success": r.robust_success,
+                "robust_by_kind": r.robust_by_kind,
                 "robust_runs": r.robust_runs,
-                "notes": list(r.notes),
+                "notes": r.notes,
             }
             for r in self.rows
         }
 
-    def _table(self) -> tuple[list[str], list[list[str]]]:
-        head = ["controller", *(c[0] for c in _COLUMNS)]
-        body = [[r.label, *(self._cell(r, a, f) for _, a, f in _COLUMNS)] for r in self.rows]
-        return head, body
+    def _table(self) -> Table:
+        head = ("controller", *(c[0] for c in _COLUMNS))
+        body = tuple((r.label, *(self._cell(r, a, f) for _, a, f in _COLUMNS)) for r in self.rows)
+        return Table(head, body)
 
     def _footer(self) -> list[str]:
         sc = self.scenarios
@@ -410,27 +422,8 @@ class Comparison:
             lines += [f"{r.label}: {n}" for n in r.notes]
         return lines
 
-    def __str__(self) -> str:
-        head, body = self._table()
-        width = [max(len(x[i]) for x in [head, *body]) for i in range(len(head))]
-        fmt = "  ".join(f"{{:<{w}}}" for w in width)
-        lines = [fmt.format(*head), fmt.format(*("-" * w for w in width))]
-        lines += [fmt.format(*b) for b in body]
-        return "\n".join(lines + self._footer())
-
-    def __repr__(self) -> str:
-        return f"Comparison({', '.join(r.label for r in self.rows)})"
-
-    def _repr_html_(self) -> str:
-        e = html.escape
-        head, body = self._table()
-        th = "".join(f"<th>{e(h)}</th>" for h in head)
-        tr = "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in b) + "</tr>" for b in body)
-        foot = "".join(f"<li>{e(x)}</li>" for x in self._footer())
-        return (
-            f"<div class='pidpbc-compare'><table><thead><tr>{th}</tr></thead>"
-            f"<tbody>{tr}</tbody></table><ul>{foot}</ul></div>"
-        )
+    def _repr_items(self) -> list[str]:
+        return [r.label for r in self.rows]
 
 
 # ---------------------------------------------------------------------------- the runs
@@ -583,7 +576,7 @@ def _labels(controllers: Sequence[Any], labels: Any) -> list[str]:
         for c in controllers:
             base = type(c).__name__
             k, name = 2, base
-            while name in out:
+            while name in out or name in SHARED_KEYS:
                 name, k = f"{base} {k}", k + 1
             out.append(name)
         return out
@@ -593,10 +586,11 @@ def _labels(controllers: Sequence[Any], labels: Any) -> list[str]:
         or len(labels) != len(controllers)
         or not all(isinstance(x, str) for x in labels)
         or len(set(labels)) != len(labels)
+        or any(x in SHARED_KEYS for x in labels)
     ):
         raise ConfigurationError(
-            f"labels must be {len(controllers)} distinct strings, one per controller, got "
-            f"{labels!r:.80}"
+            f"labels must be {len(controllers)} distinct strings, one per controller, other "
+            f"than {', '.join(map(repr, SHARED_KEYS))}, got {labels!r:.80}"
         )
     return list(labels)
 
@@ -697,4 +691,6 @@ def _run(controllers: list[Any], sc: Scenarios, labels: list[str]) -> Comparison
         regions=regions,
         robust_labels=run_labels if rows else (),
         robust_outcomes=outcomes,
+        robot_name=str(controllers[0].robot.name),
+        coordinate_names=tuple(controllers[0].robot.coordinate_names),
     )

@@ -40,7 +40,6 @@ ellipsoid stays in the domain (closed form) and on whose seeded samples
 from __future__ import annotations
 
 import functools
-import html
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,7 +48,7 @@ import numpy as np
 
 from .. import validation
 from ..errors import ConfigurationError, PidPbcError
-from ..reports import domain_text
+from ..reports import Result, domain_text, evidence, evidence_text
 
 __all__ = ["MD_TOLERANCE", "RegionEstimate", "region_of_attraction"]
 
@@ -138,7 +137,7 @@ def _boundary_samples(
 
 # ---------------------------------------------------------------------------- result
 @dataclass(frozen=True, repr=False)
-class RegionEstimate:
+class RegionEstimate(Result):
     """A certified estimate of the region of attraction: a sub-level set of a Lyapunov
     function (result of :func:`region_of_attraction`).
 
@@ -161,7 +160,12 @@ class RegionEstimate:
         fraction: fraction of the interior samples, at rest, that lie in the region.
         extent: (lower, upper) per coordinate of those samples (``None`` if there are none).
         coordinate_names: the coordinate order.
+        robot_name: the controller's robot.
+
+    Summaries, ``to_dict`` and ``to_json`` come from :class:`~pidpbc_pin.reports.Result`.
     """
+
+    _css = "pidpbc-region"
 
     controller: str
     lyapunov: str
@@ -178,6 +182,7 @@ class RegionEstimate:
     fraction: float
     extent: tuple[np.ndarray, np.ndarray] | None
     coordinate_names: tuple[str, ...]
+    robot_name: str = ""
     _member: Callable[[np.ndarray, np.ndarray], bool] | None = field(default=None, compare=False)
     _draw: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray] | None] | None = field(
         default=None, compare=False
@@ -249,11 +254,12 @@ class RegionEstimate:
                 vs.append(got[1])
         return np.array(qs), np.array(vs)
 
-    # -------------------------------------------------------------- presentation
+    # -------------------------------------------------------------- Result hooks
+    def _title(self) -> str:
+        return f"Certified region of attraction of {self.controller}"
+
     def _lines(self) -> list[str]:
-        names = self.coordinate_names
         lines = [
-            f"Certified region of attraction of {self.controller}",
             f"  {{{self.lyapunov} <= {self.level:.6g}}} around the equilibrium "
             f"(where it is {self.minimum:.6g})",
         ]
@@ -267,63 +273,49 @@ class RegionEstimate:
         if self.extent is not None:
             lines.append(
                 "  at rest it reaches "
-                + domain_text(names, self.extent)
+                + domain_text(self.coordinate_names, self.extent)
                 + f" ({self.fraction:.1%} of the domain's samples)"
             )
+        return lines
+
+    def _footer(self) -> list[str]:
         boundary = (
             f"{self.boundary_samples} samples of the boundary"
             if self.boundary_samples
             else "the boundary in closed form"
         )
-        lines.append(
-            f"Evidence on {self.samples} seeded samples and {boundary} (seed {self.seed}) of "
-            f"the domain {domain_text(names, self.domain)}; not a proof."
-        )
-        return lines
+        return [
+            evidence_text(
+                self.samples, self.seed, self.coordinate_names, self.domain, also=f" and {boundary}"
+            )
+        ]
 
-    def __str__(self) -> str:
-        return "\n".join(self._lines())
+    def _repr_items(self) -> list[str]:
+        return [
+            self.controller,
+            f"level={self.level:.6g}",
+            f"binding={self.binding!r}",
+            f"fraction={self.fraction:.3g}",
+            f"samples={self.samples}",
+        ]
 
-    def __repr__(self) -> str:
-        return (
-            f"RegionEstimate({self.controller}, level={self.level:.6g}, "
-            f"binding={self.binding!r}, fraction={self.fraction:.3g}, samples={self.samples})"
-        )
-
-    def _repr_html_(self) -> str:
-        lines = self._lines()
-        body = "".join(f"<li>{html.escape(x.strip())}</li>" for x in lines[1:-1])
-        return (
-            f"<div class='pidpbc-region'><p>{html.escape(lines[0])}</p><ul>{body}</ul>"
-            f"<p><em>{html.escape(lines[-1])}</em></p></div>"
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary."""
-        lo, hi = self.domain
-
-        def vec(x: np.ndarray | None) -> list[float] | None:
-            return None if x is None else [float(v) for v in x]
-
+    def _content(self) -> dict[str, Any]:
         return {
+            **evidence(self.samples, self.seed, self.domain),
             "controller": self.controller,
             "lyapunov": self.lyapunov,
-            "level": float(self.level),
-            "minimum": float(self.minimum),
+            "level": self.level,
+            "minimum": self.minimum,
             "empty": self.empty,
             "binding": self.binding,
-            "binding_q": vec(self.binding_q),
-            "binding_state": vec(self.binding_state),
+            "binding_q": self.binding_q,
+            "binding_state": self.binding_state,
             "detail": self.detail,
-            "samples": self.samples,
             "boundary_samples": self.boundary_samples,
-            "seed": self.seed,
-            "domain": {"lower": vec(lo), "upper": vec(hi)},
-            "fraction": float(self.fraction),
+            "fraction": self.fraction,
             "extent": None
             if self.extent is None
-            else {"lower": vec(self.extent[0]), "upper": vec(self.extent[1])},
-            "coordinates": list(self.coordinate_names),
+            else {"lower": self.extent[0], "upper": self.extent[1]},
         }
 
 
@@ -551,6 +543,7 @@ def _pidpbc_region(
         fraction=len(inside) / samples,
         extent=extent,
         coordinate_names=robot.coordinate_names,
+        robot_name=robot.name,
         _member=lev.member,
         _draw=functools.partial(lev.draw, box=box),
     )
@@ -686,6 +679,7 @@ def _quadratic_region(
         fraction=frac,
         extent=extent,
         coordinate_names=robot.coordinate_names,
+        robot_name=robot.name,
         _member=member,
         _draw=draw,
     )

@@ -25,7 +25,6 @@ cannot hold: remark R2 of the paper), and no gains at all at a saddle or where V
 
 from __future__ import annotations
 
-import html
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -35,7 +34,7 @@ import numpy as np
 
 from .. import validation
 from ..errors import ConfigurationError, GainError, PidPbcError
-from ..reports import domain_text
+from ..reports import Result, domain_text, evidence
 from .region import DET_MARGIN, _Bank, _boundary_samples
 
 __all__ = ["NominalRun", "TuningResult", "nominal_run", "tune_gains"]
@@ -54,8 +53,8 @@ MIX_EVALUATIONS = 40
 
 
 # ---------------------------------------------------------------------------- nominal run
-@dataclass(frozen=True)
-class NominalRun:
+@dataclass(frozen=True, repr=False)
+class NominalRun(Result):
     """Peak torque of a nominal closed-loop run (see :func:`nominal_run`).
 
     Attributes:
@@ -63,7 +62,8 @@ class NominalRun:
         t_final: duration [s].
         status: the simulation's status (``"success"`` when it ran to the end).
         peak_torque: max |tau_i| over the run per actuated coordinate (m,) [N], [N m].
-        final_error: max |q(t_final) - q*|.
+        final_error: max |q(t_final) - q*| [rad]/[m].
+        robot_name, coordinate_names: the robot and its coordinate order.
     """
 
     q0: np.ndarray
@@ -72,13 +72,36 @@ class NominalRun:
     peak_torque: np.ndarray
     final_error: float
 
-    def to_dict(self) -> dict[str, Any]:
+    robot_name: str = ""
+    coordinate_names: tuple[str, ...] = ()
+
+    def _title(self) -> str:
+        return f"Nominal run of {self.robot_name!r}"
+
+    def _lines(self) -> list[str]:
+        return [
+            "  from rest at q0 = "
+            + np.array2string(self.q0, precision=4, separator=", ")
+            + f" for {self.t_final:g} s: {self.status}",
+            "  peak |tau| = " + np.array2string(self.peak_torque, precision=4, separator=", "),
+            f"  final error max |q - q*| = {self.final_error:.3g} [rad]/[m]",
+        ]
+
+    def _repr_items(self) -> list[str]:
+        return [
+            repr(self.robot_name),
+            f"status={self.status!r}",
+            "peak_torque=" + np.array2string(self.peak_torque, precision=4, separator=", "),
+            f"final_error={self.final_error:.3g}",
+        ]
+
+    def _content(self) -> dict[str, Any]:
         return {
-            "q0": [float(x) for x in self.q0],
+            "q0": self.q0,
             "t_final": self.t_final,
             "status": self.status,
-            "peak_torque": [float(x) for x in self.peak_torque],
-            "final_error": float(self.final_error),
+            "peak_torque": self.peak_torque,
+            "final_error": self.final_error,
         }
 
 
@@ -112,7 +135,9 @@ def nominal_run(
     traj = simulate(ctrl, q0, t_final=t_final, n_out=401, rtol=1e-8, atol=1e-10)
     peak = np.abs(traj.tau).max(axis=0) if len(traj) else np.full(robot.m, np.nan)
     err = float(np.abs(traj.q[-1] - ctrl.q_star).max()) if len(traj) else float("nan")
-    return NominalRun(q0.copy(), float(t_final), traj.status, peak, err)
+    return NominalRun(
+        q0.copy(), float(t_final), traj.status, peak, err, robot.name, robot.coordinate_names
+    )
 
 
 def _nominal_step(step: Any) -> float:
@@ -130,7 +155,7 @@ def _nominal_step(step: Any) -> float:
 
 # ---------------------------------------------------------------------------- result
 @dataclass(frozen=True, repr=False)
-class TuningResult:
+class TuningResult(Result):
     """Result of :func:`tune_gains`.
 
     Attributes:
@@ -148,7 +173,11 @@ class TuningResult:
         sign_pattern: signs of (k_e, k_a, k_u).
         lemma1: whether Lemma 1's sign condition holds; notes: why not, and other remarks.
         evaluations: objective evaluations; wall_time: tuning time [s].
+
+    Summaries, ``to_dict`` and ``to_json`` come from :class:`~pidpbc_pin.reports.Result`.
     """
+
+    _css = "pidpbc-tuning"
 
     gains: Any
     controller: Any
@@ -172,18 +201,31 @@ class TuningResult:
         """The gains in the ``--gains`` syntax of ``pidpbc simulate`` (scalar gains)."""
         return gains_text(self.gains)
 
+    @property
+    def robot_name(self) -> str:
+        """The robot's name."""
+        return str(self.controller.robot.name)
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        """The coordinate order q = (q_u, q_a)."""
+        return tuple(self.controller.robot.coordinate_names)
+
+    # -------------------------------------------------------------- Result hooks
+    def _title(self) -> str:
+        return f"Tuned PID-PBC gains for {self.robot_name!r} at q* = " + np.array2string(
+            self.controller.q_star, precision=4, separator=", "
+        )
+
     def _lines(self) -> list[str]:
-        ctrl = self.controller
         lines = [
-            f"Tuned PID-PBC gains for {ctrl.robot.name!r} at q* = "
-            + np.array2string(ctrl.q_star, precision=4, separator=", "),
             f"  gains        {_gains_repr(self.gains)}",
             f"  signs        (ke, ka, ku) = {self.sign_pattern}; Lemma 1 sign condition: "
             f"{'yes' if self.lemma1 else 'no'}",
             f"  decay rate   {self.decay_rate:.4g} 1/s (-max Re of the closed-loop poles)",
             f"  A5, A7       {'hold' if self.report.lyapunov_stable else 'FAIL'} on "
             f"{self.samples} samples (seed {self.seed}) of "
-            f"{domain_text(ctrl.robot.coordinate_names, self.domain)}",
+            f"{domain_text(self.coordinate_names, self.domain)}",
             f"  region       level {self.region.level:.4g} of H_d, bound by "
             f"{self.region.binding}; {self.region.fraction:.1%} of the domain's samples at rest",
             "  nominal run  from rest at q0 = "
@@ -193,62 +235,31 @@ class TuningResult:
             f"  search       objective {self.objective!r} = {self.value:.4g}; "
             f"{self.evaluations} evaluations in {self.wall_time:.2f} s",
         ]
-        lines += [f"  note         {x}" for x in self.notes]
-        return lines
+        return lines + [f"  note         {x}" for x in self.notes]
 
-    def __str__(self) -> str:
-        return "\n".join(self._lines())
+    def _repr_items(self) -> list[str]:
+        return [
+            repr(self.robot_name),
+            _gains_repr(self.gains),
+            f"decay_rate={self.decay_rate:.4g}",
+        ]
 
-    def __repr__(self) -> str:
-        return (
-            f"TuningResult({self.controller.robot.name!r}, {_gains_repr(self.gains)}, "
-            f"decay_rate={self.decay_rate:.4g})"
-        )
-
-    def _repr_html_(self) -> str:
-        lines = self._lines()
-        items = "".join(
-            f"<tr><td>{html.escape(x.strip().split(' ', 1)[0])}</td>"
-            f"<td>{html.escape(x.strip().split(' ', 1)[1].strip())}</td></tr>"
-            for x in lines[1:]
-        )
-        return (
-            f"<div class='pidpbc-tuning'><p>{html.escape(lines[0])}</p>"
-            f"<table><tbody>{items}</tbody></table></div>"
-        )
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable summary."""
+    def _content(self) -> dict[str, Any]:
         g = self.gains
-        lo, hi = self.domain
-
-        def mat(x: Any) -> Any:
-            a = np.asarray(x, dtype=float)
-            return float(a) if a.ndim == 0 else a.tolist()
-
         return {
-            "robot": self.controller.robot.name,
-            "q_star": [float(x) for x in self.controller.q_star],
-            "gains": {
-                "ke": g.ke,
-                "ka": g.ka,
-                "ku": g.ku,
-                "KP": mat(g.KP),
-                "KI": mat(g.KI),
-                "KD": mat(g.KD),
-            },
-            "decay_rate": float(self.decay_rate),
+            **evidence(self.samples, self.seed, self.domain),
+            "q_star": self.controller.q_star,
+            "gains": {k: getattr(g, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")},
+            "decay_rate": self.decay_rate,
+            "poles": {"real": self.poles.real, "imag": self.poles.imag},
             "objective": self.objective,
-            "value": float(self.value),
+            "value": self.value,
             "sign_pattern": self.sign_pattern,
             "lemma1": self.lemma1,
-            "notes": list(self.notes),
-            "domain": {"lower": [float(x) for x in lo], "upper": [float(x) for x in hi]},
-            "samples": self.samples,
-            "seed": self.seed,
-            "gain_report": self.report.to_dict(),
-            "region": self.region.to_dict(),
-            "nominal_run": self.nominal.to_dict(),
+            "notes": self.notes,
+            "gain_report": self.report,
+            "region": self.region,
+            "nominal_run": self.nominal,
             "evaluations": self.evaluations,
             "wall_time": self.wall_time,
         }
