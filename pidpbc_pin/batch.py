@@ -28,7 +28,7 @@ import sys
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias, overload
 
 import numpy as np
 
@@ -38,6 +38,7 @@ from .robot import Robot
 from .simulation import STATUSES, Trajectory, simulate
 
 if TYPE_CHECKING:
+    import pandas as pd
     from numpy.typing import ArrayLike
 
     from .simulation import Controller
@@ -178,7 +179,15 @@ class BatchResult(Result):
     def __iter__(self) -> Iterator[RunSummary]:
         return (self._row(i) for i in range(len(self)))
 
-    def __getitem__(self, key: Any) -> Any:
+    @overload
+    def __getitem__(self, key: int | np.integer) -> RunSummary: ...
+
+    @overload
+    def __getitem__(self, key: slice | Sequence[int] | np.ndarray) -> BatchResult: ...
+
+    def __getitem__(
+        self, key: int | np.integer | slice | Sequence[int] | np.ndarray
+    ) -> RunSummary | BatchResult:
         if isinstance(key, (int, np.integer)):
             i = int(key)
             if not -len(self) <= i < len(self):
@@ -252,7 +261,7 @@ class BatchResult(Result):
         return len(self) / self.elapsed if self.elapsed > 0 else float("nan")
 
     # ------------------------------------------------------------------ export
-    def to_pandas(self) -> Any:
+    def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per run in input order (index ``run``).
 
         Columns: ``status``, ``message``, ``q0[joint]``, ``v0[joint]``, ``error[joint]``,
@@ -271,7 +280,7 @@ class BatchResult(Result):
             ) from exc
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
         act = self.actuated_names or tuple(f"tau{i}" for i in range(self.peak_torque.shape[1]))
-        cols: dict[str, Any] = {"status": list(self.status), "message": list(self.message)}
+        cols: dict[str, object] = {"status": list(self.status), "message": list(self.message)}
         for key, arr, labels in (
             ("q0", self.q0, names),
             ("v0", self.v0, names),
@@ -358,7 +367,7 @@ class BatchResult(Result):
         counts = ", ".join(f"{k}={v}" for k, v in self.counts().items())
         return [repr(self.robot_name), f"N={len(self)}", counts, f"backend={self.backend!r}"]
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         return {
             "actuated_names": self.actuated_names,
             "runs": len(self),

@@ -99,7 +99,7 @@ def jsonable(x: object) -> Any:
     raise TypeError(f"cannot write a {type(x).__name__} as JSON: {x!r:.60}")
 
 
-def _box(domain: tuple[np.ndarray, np.ndarray] | None) -> dict[str, Any] | None:
+def _box(domain: tuple[np.ndarray, np.ndarray] | None) -> dict[str, object] | None:
     """A box (lower, upper) as ``{"lower": [...], "upper": [...]}``."""
     if domain is None:
         return None
@@ -112,7 +112,7 @@ def _box(domain: tuple[np.ndarray, np.ndarray] | None) -> dict[str, Any] | None:
 
 def evidence(
     samples: int, seed: int, domain: tuple[np.ndarray, np.ndarray] | None
-) -> dict[str, Any]:
+) -> dict[str, object]:
     """The :data:`EVIDENCE_KEYS` entries of ``to_dict`` for a result resting on ``samples``
     seeded samples (seed ``seed``) of the box ``domain`` (lower, upper)."""
     return {"samples": int(samples), "seed": int(seed), "domain": _box(domain)}
@@ -209,7 +209,7 @@ class Result:
     def _coordinate_names(self) -> tuple[str, ...] | None:
         return tuple(getattr(self, "coordinate_names", ()))
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         """The result's own ``to_dict`` entries (NumPy values allowed: :func:`jsonable`
         converts them)."""
         return {}
@@ -243,7 +243,7 @@ class Result:
         """JSON-serialisable dict: the :data:`SHARED_KEYS`, then the result's own entries
         (``json.dumps(result.to_dict())`` works; NaN and infinities are ``None``)."""
         names = self._coordinate_names()
-        head: dict[str, Any] = {
+        head: dict[str, object] = {
             "result": type(self).__name__,
             "robot": self._robot_name(),
             "coordinate_names": None if names is None else list(names),
@@ -511,7 +511,7 @@ class CheckReport(Result):
         head = ("assumption", "holds", "residual", "tolerance", "worst q", "message")
         return Table(head, rows, verdict=1, tips=tuple(r.description for r in self.results))
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         key, value, _ = self._verdict()
         return {
             **evidence(self.samples, self.seed, self.domain),

@@ -13,12 +13,16 @@ import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import ActuationError, ConfigurationError, PidPbcError
 from ..reports import Result, Table, jsonable
+
+if TYPE_CHECKING:
+    from ..assumptions import AssumptionReport
+    from ..robot import Robot
 
 __all__ = ["MAX_SUBSETS", "ActuationChoice", "ActuationTable", "find_actuations"]
 
@@ -53,7 +57,7 @@ class ActuationChoice:
     tolerance: float
     worst_q: np.ndarray | None
     message: str
-    report: Any
+    report: AssumptionReport | None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable summary (without the full report; NaN written as ``None``)."""
@@ -125,11 +129,11 @@ class ActuationTable(Result):
         ]
 
     def _row(self, c: ActuationChoice) -> tuple[str, str, str, str]:
+        if c.report is None:  # the robot could not be built with this choice
+            return (", ".join(c.actuated), "no", "-", c.message)
         if c.in_class:
             extra = ", ".join(f"{a} {'yes' if c.report[a].holds else 'no'}" for a in ("A8", "A9"))
             return (", ".join(c.actuated), "yes", "-", extra)
-        if c.report is None:
-            return (", ".join(c.actuated), "no", "-", c.message)
         where = (
             ""
             if c.worst_q is None
@@ -160,7 +164,7 @@ class ActuationTable(Result):
             "choice; not a proof."
         ]
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         return {
             "samples": self.samples,
             "seed": self.seed,
@@ -178,7 +182,7 @@ def subset_count(joints: int, max_actuated: int) -> int:
     return sum(math.comb(joints, k) for k in range(1, max_actuated + 1))
 
 
-def _base_robot(urdf_or_robot: Any) -> Any:
+def _base_robot(urdf_or_robot: Robot | str | os.PathLike[str]) -> Robot:
     """A Robot of the mechanism (with any actuation) from a Robot, a bundled model name, a
     URDF path or an XML string."""
     from ..models import bundled_models, load_model
@@ -211,7 +215,7 @@ def _base_robot(urdf_or_robot: Any) -> Any:
     return Robot.from_urdf(urdf_or_robot, [joints[0]])
 
 
-def _with_actuation(base: Any, actuated: Sequence[str]) -> Any:
+def _with_actuation(base: Robot, actuated: Sequence[str]) -> Robot:
     import pinocchio as pin
 
     from ..robot import Robot
@@ -229,7 +233,11 @@ def _with_actuation(base: Any, actuated: Sequence[str]) -> Any:
 
 
 def _choice(
-    base: Any, actuated: tuple[str, ...], samples: int, seed: int, domain: Any
+    base: Robot,
+    actuated: tuple[str, ...],
+    samples: int,
+    seed: int,
+    domain: Mapping[str, Sequence[float]] | None,
 ) -> ActuationChoice:
     from ..assumptions import IN_CLASS, check_assumptions
 
@@ -263,13 +271,13 @@ def _choice(
 
 
 def find_actuations(
-    urdf_or_robot: Any,
+    urdf_or_robot: Robot | str | os.PathLike[str],
     max_actuated: int | None = None,
     samples: int = 64,
     seed: int = 0,
     *,
     candidates: Sequence[str] | None = None,
-    domain: Mapping[str, Any] | None = None,
+    domain: Mapping[str, Sequence[float]] | None = None,
 ) -> ActuationTable:
     """Check every admissible set of actuated joints of a mechanism against the class.
 

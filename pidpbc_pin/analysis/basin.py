@@ -25,12 +25,22 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
+from ._types import GridLike
+
+if TYPE_CHECKING:
+    import pandas as pd
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+    from numpy.typing import ArrayLike
+
+    from ..simulation import Controller
+    from .region import RegionEstimate
 
 __all__ = ["BASIN_OUTCOMES", "MAX_GRID_POINTS", "BasinMap", "basin_map"]
 
@@ -57,7 +67,7 @@ def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
     return "stopped"
 
 
-def _as_matrix(x: Any, what: str, cols: int | None = None) -> np.ndarray:
+def _as_matrix(x: object, what: str, cols: int | None = None) -> np.ndarray:
     try:
         arr = np.array(x, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -187,7 +197,7 @@ class BasinMap(Result):
         return data.reshape(self.shape)
 
     # ------------------------------------------------------------------ export
-    def to_pandas(self) -> Any:
+    def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per point: ``q0[joint]``, ``v0[joint]``,
         ``outcome``, ``status``, ``error``."""
         try:
@@ -195,7 +205,7 @@ class BasinMap(Result):
         except ImportError as exc:
             raise ImportError("BasinMap.to_pandas() needs pandas: pip install pandas") from exc
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
-        cols: dict[str, Any] = {}
+        cols: dict[str, object] = {}
         for key, arr in (("q0", self.q0), ("v0", self.v0)):
             for j, lab in enumerate(names):
                 cols[f"{key}[{lab}]"] = arr[:, j]
@@ -204,7 +214,7 @@ class BasinMap(Result):
         cols["error"] = self.error
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="point"))
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         return {
             "controller": self.controller,
             "q_star": self.q_star,
@@ -264,12 +274,12 @@ class BasinMap(Result):
 
     def plot(
         self,
-        region: Any = None,
-        others: Sequence[Any] = (),
-        labels: Any = None,
-        ax: Any = None,
+        region: RegionEstimate | None = None,
+        others: Sequence[BasinMap] = (),
+        labels: Sequence[str] | None = None,
+        ax: Axes | None = None,
         resolution: int = 25,
-    ) -> Any:
+    ) -> Figure:
         """The map drawn with matplotlib (see :func:`pidpbc_pin.viz.plots.plot_basin`)."""
         from ..viz.plots import plot_basin
 
@@ -279,7 +289,7 @@ class BasinMap(Result):
 
 
 # ---------------------------------------------------------------------------- the grid
-def _axis_values(name: str, values: Any) -> np.ndarray:
+def _axis_values(name: str, values: object) -> np.ndarray:
     if isinstance(values, (str, bytes, Mapping)):
         raise ConfigurationError(f"grid[{name!r}] must be a sequence of numbers, got {values!r}")
     try:
@@ -297,7 +307,9 @@ def _axis_values(name: str, values: Any) -> np.ndarray:
     return arr
 
 
-def grid_states(ctrl: Any, grid: Any) -> tuple[np.ndarray, tuple[str, ...], tuple[np.ndarray, ...]]:
+def grid_states(
+    ctrl: Controller, grid: GridLike
+) -> tuple[np.ndarray, tuple[str, ...], tuple[np.ndarray, ...]]:
     """The initial configurations (N, n) of a grid, its axes and values.
 
     ``grid`` is a dict ``{joint: values}`` over one or two coordinates (the others at q*;
@@ -345,7 +357,7 @@ def grid_states(ctrl: Any, grid: Any) -> tuple[np.ndarray, tuple[str, ...], tupl
     return q0, (), ()
 
 
-def _check_positive(name: str, value: Any, unit: str) -> float:
+def _check_positive(name: str, value: object, unit: str) -> float:
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
         raise ConfigurationError(f"{name} must be a number > 0 {unit}, got {value!r:.60}")
     try:
@@ -359,14 +371,14 @@ def _check_positive(name: str, value: Any, unit: str) -> float:
 
 # ---------------------------------------------------------------------------- entry point
 def basin_map(
-    ctrl: Any,
-    grid: Any,
+    ctrl: Controller,
+    grid: GridLike,
     t_final: float = 10.0,
     *,
     tolerance: float = BASIN_TOLERANCE,
-    v0: Any = None,
+    v0: ArrayLike | None = None,
     n_jobs: int = -1,
-    backend: Any = None,
+    backend: object = None,
     **kwargs: Any,
 ) -> BasinMap:
     """Simulated basin of attraction of a controller on a grid of initial states.

@@ -24,14 +24,38 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import numpy as np
 
 from .. import validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import SHARED_KEYS, Result, Table
+from ._types import DomainLike, GridLike, NoiseLike
 from .basin import BasinMap, basin_map
+from .region import RegionEstimate
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from ..protocols import RobotLike, TrajectoryLike
+    from ..robot import Robot
+    from ..simulation import Controller
+
+#: The keywords of one robustness run's ``simulate`` call (``plant=``, ``torque_limits=``...).
+_Options = dict[str, object]
+
+
+class _NominalColumns(TypedDict):
+    """The nominal-run columns of a :class:`ComparisonRow`."""
+
+    settling_time: float
+    overshoot: float
+    peak_torque: np.ndarray
+    final_error: float
+    nominal_converged: int
+    nominal_runs: int
+
 
 __all__ = [
     "ROBUST_KINDS",
@@ -48,7 +72,7 @@ ROBUST_KINDS = ("model", "noise", "saturation")
 
 def _number(
     name: str,
-    value: Any,
+    value: object,
     *,
     low: float = 0.0,
     high: float = math.inf,
@@ -77,7 +101,8 @@ class Scenarios:
     """What :func:`compare` runs (every field checked on construction).
 
     Attributes:
-        q0: nominal initial configurations from rest, (k, n) or (n,) [rad]/[m].
+        q0: nominal initial configurations from rest [rad]/[m]: given as an array-like
+            (k, n) or (n,), kept as a read-only (k, n) array.
         t_final: duration of the nominal and robustness runs [s].
         grid: the basin map's grid (as for :func:`~pidpbc_pin.basin_map`), or ``None``
             (no basin column).
@@ -99,15 +124,15 @@ class Scenarios:
         n_jobs: worker processes of the batches (``simulate_many``).
     """
 
-    q0: Any
+    q0: np.ndarray
     t_final: float = 10.0
-    grid: Any = None
+    grid: GridLike | None = None
     basin_t_final: float | None = None
-    domain: Any = None
+    domain: DomainLike = None
     region_samples: int = 512
     mass_length: float = 0.2
-    plants: Sequence[Any] | None = None
-    noise: Any = (1e-3, 1e-2)
+    plants: Sequence[Robot] | None = None
+    noise: NoiseLike | None = (1e-3, 1e-2)
     control_period: float = 0.005
     saturation: float | None = 0.75
     tolerance: float = 1e-3
@@ -184,7 +209,7 @@ def _scale_xml(xml: str, factor: float) -> str:
     return re.sub(r"<inertia\b[^>]*>", inertia, out)
 
 
-def mismatched_plants(robot: Any, error: float) -> list[tuple[str, Any]]:
+def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
     """Two plants with a relative model error ``error``: (label, Robot) pairs.
 
     For a bundled model loaded with its default parameters every parameter whose name
@@ -311,7 +336,7 @@ class Comparison(Result):
     rows: tuple[ComparisonRow, ...]
     scenarios: Scenarios
     basins: dict[str, BasinMap] = field(default_factory=dict)
-    regions: dict[str, Any] = field(default_factory=dict)
+    regions: dict[str, RegionEstimate] = field(default_factory=dict)
     robust_labels: tuple[str, ...] = ()
     robust_outcomes: dict[str, tuple[bool, ...]] = field(default_factory=dict)
     robot_name: str = ""
@@ -351,7 +376,7 @@ class Comparison(Result):
             "-" if val is None or (isinstance(val, float) and math.isnan(val)) else fmt.format(val)
         )
 
-    def to_pandas(self) -> Any:
+    def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per controller (index ``controller``)."""
         try:
             import pandas as pd
@@ -359,7 +384,7 @@ class Comparison(Result):
             raise ImportError("Comparison.to_pandas() needs pandas: pip install pandas") from exc
         recs = []
         for r in self.rows:
-            rec: dict[str, Any] = {
+            rec: dict[str, object] = {
                 "controller": r.label,
                 "settling_time": r.settling_time,
                 "overshoot_pct": r.overshoot,
@@ -380,7 +405,7 @@ class Comparison(Result):
         return pd.DataFrame(recs).set_index("controller")
 
     # ------------------------------------------------------------------ Result hooks
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         """One entry per controller, under its label."""
         return {
             r.label: {
@@ -427,7 +452,7 @@ class Comparison(Result):
 
 
 # ---------------------------------------------------------------------------- the runs
-def _overshoot(traj: Any, q_star: np.ndarray) -> float:
+def _overshoot(traj: TrajectoryLike, q_star: np.ndarray) -> float:
     """Largest overshoot past q* of the coordinates displaced at t = 0 [%]."""
     d0 = traj.q[0] - q_star
     moved = np.abs(d0) > 1e-9
@@ -437,7 +462,7 @@ def _overshoot(traj: Any, q_star: np.ndarray) -> float:
     return float(100.0 * np.max(np.clip(past.max(axis=0), 0.0, None) / np.abs(d0[moved])))
 
 
-def _nominal(ctrl: Any, sc: Scenarios) -> dict[str, Any]:
+def _nominal(ctrl: Controller, sc: Scenarios) -> _NominalColumns:
     from ..batch import simulate_many
 
     runs = simulate_many(
@@ -458,7 +483,7 @@ def _nominal(ctrl: Any, sc: Scenarios) -> dict[str, Any]:
             "nominal_runs": len(ok),
         }
     assert runs.trajectories is not None  # keep_trajectories=True
-    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g]
+    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
     return {
         "settling_time": float(np.max(runs.settling_time[good])),
         "overshoot": float(max(_overshoot(t, q_star) for t in trajs)),
@@ -470,19 +495,27 @@ def _nominal(ctrl: Any, sc: Scenarios) -> dict[str, Any]:
 
 
 def _perturbations(
-    robot: Any, sc: Scenarios, limit: np.ndarray | None
-) -> list[tuple[str, str, dict[str, Any]]]:
+    robot: RobotLike, sc: Scenarios, limit: np.ndarray | None
+) -> list[tuple[str, str, _Options]]:
     """(kind, label, simulate keywords) of each robustness run per nominal start."""
-    out: list[tuple[str, str, dict[str, Any]]] = []
-    plants = (
-        list(enumerate(sc.plants))
-        if sc.plants is not None
-        else mismatched_plants(robot, sc.mass_length)
-    )
+    from ..robot import Robot
+
+    out: list[tuple[str, str, _Options]] = []
+    if sc.plants is not None:
+        plants = [(str(i), plant) for i, plant in enumerate(sc.plants)]
+    elif isinstance(robot, Robot):
+        plants = mismatched_plants(robot, sc.mass_length)
+    elif sc.mass_length:
+        raise ConfigurationError(
+            f"the robustness sweep scales the model of a pidpbc_pin.Robot; the controllers' "
+            f"robot is a {type(robot).__name__}: give Scenarios(plants=[...]) or mass_length=0"
+        )
+    else:
+        plants = []
     for label, plant in plants:
         out.append(("model", f"plant {label}", {"plant": plant}))
     if sc.noise is not None and np.any(np.asarray(sc.noise, dtype=float) > 0):
-        noise = sc.noise if np.ndim(sc.noise) == 0 else tuple(sc.noise)
+        noise = sc.noise if np.ndim(sc.noise) == 0 else tuple(np.ravel(sc.noise).tolist())
         out.append(
             (
                 "noise",
@@ -502,7 +535,7 @@ def _perturbations(
 
 
 def _robust(
-    ctrl: Any, sc: Scenarios, perts: list[tuple[str, str, dict[str, Any]]]
+    ctrl: Controller, sc: Scenarios, perts: list[tuple[str, str, _Options]]
 ) -> tuple[list[str], list[str], list[bool]]:
     from ..batch import simulate_many
 
@@ -531,11 +564,13 @@ def _robust(
 
 def _row(
     label: str,
-    ctrl: Any,
+    ctrl: Controller,
     sc: Scenarios,
-    nominal: dict[str, Any],
-    perts: list[tuple[str, str, dict[str, Any]]],
-) -> tuple[ComparisonRow, Any, Any, Any]:
+    nominal: _NominalColumns,
+    perts: list[tuple[str, str, _Options]],
+) -> tuple[
+    ComparisonRow, RegionEstimate | None, BasinMap | None, tuple[tuple[str, ...], tuple[bool, ...]]
+]:
     from .region import region_of_attraction
 
     notes: list[str] = []
@@ -570,7 +605,7 @@ def _row(
     return row, region, basin, (tuple(labels), tuple(ok))
 
 
-def _labels(controllers: Sequence[Any], labels: Any) -> list[str]:
+def _labels(controllers: Sequence[Controller], labels: object) -> list[str]:
     if labels is None:
         out = []
         for c in controllers:
@@ -596,7 +631,9 @@ def _labels(controllers: Sequence[Any], labels: Any) -> list[str]:
 
 
 def compare(
-    controllers: Sequence[Any], scenarios: Any, labels: Sequence[str] | None = None
+    controllers: Sequence[Controller],
+    scenarios: Scenarios | Mapping[str, Any],
+    labels: Sequence[str] | None = None,
 ) -> Comparison:
     """Compare controllers of one robot on the same scenarios: one table.
 
@@ -667,7 +704,7 @@ def compare(
     return _run(list(controllers), scenarios, _labels(controllers, labels))
 
 
-def _run(controllers: list[Any], sc: Scenarios, labels: list[str]) -> Comparison:
+def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Comparison:
     nominals = [_nominal(c, sc) for c in controllers]
     limit = None
     if sc.saturation is not None:

@@ -26,14 +26,20 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from ..controller import EQUILIBRIUM_TOLERANCE
 from ..errors import ConfigurationError, ControlUnavailable, EquilibriumError
 from ..robot import Robot, symmetrize_upper
+
+if TYPE_CHECKING:
+    import control
+
+    from ..controller import PIDPBC
 
 __all__ = [
     "ControlUnavailable",
@@ -44,7 +50,7 @@ __all__ = [
 ]
 
 
-def _readonly(x: Any, what: str = "array") -> np.ndarray:
+def _readonly(x: object, what: str = "array") -> np.ndarray:
     try:
         arr = np.array(x, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -197,7 +203,7 @@ class Linearization:
         exponentially stable (on the invariant level set)."""
         return float(-np.max(self.poles().real))
 
-    def to_statespace(self) -> Any:
+    def to_statespace(self) -> control.StateSpace:
         """A ``control.StateSpace`` with C = I (output x) and D = 0, signals named.
 
         Raises:
@@ -255,7 +261,7 @@ def state_names(robot: Robot, controller_states: Sequence[str] = ()) -> tuple[st
     return tuple(names)
 
 
-def linearize(robot: Robot, q_star: Any, tau_star: Any = None) -> Linearization:
+def linearize(robot: Robot, q_star: ArrayLike, tau_star: ArrayLike | None = None) -> Linearization:
     """Linearise the plant at the equilibrium (q*, 0) with the torque that holds it there.
 
     .. math::
@@ -340,7 +346,7 @@ def _plant_linearization(robot: Robot, q: np.ndarray, tau_eq: np.ndarray) -> Lin
 
 
 def _torque_jacobian(
-    ctrl: Any, Aqq: np.ndarray, Aqv: np.ndarray, Ba: np.ndarray, Gam: np.ndarray, Ha: np.ndarray
+    ctrl: PIDPBC, Aqq: np.ndarray, Aqv: np.ndarray, Ba: np.ndarray, Gam: np.ndarray, Ha: np.ndarray
 ) -> list[np.ndarray]:
     """[d tau/dq, d tau/dqdot, d tau/dz1(, d tau/dz2)] of the PID-PBC at the equilibrium.
 
@@ -361,7 +367,7 @@ def _torque_jacobian(
 
 
 def _closed_loop_matrix(
-    ctrl: Any,
+    ctrl: PIDPBC,
     plant_A: np.ndarray,
     Ba: np.ndarray,
     Gam: np.ndarray,
@@ -381,7 +387,7 @@ def _closed_loop_matrix(
     return A
 
 
-def closed_loop_linearization(ctrl: Any) -> Linearization:
+def closed_loop_linearization(ctrl: PIDPBC) -> Linearization:
     """Tangent linearisation of the PID-PBC closed loop at its equilibrium (analytical).
 
     State x = (q, qdot, z1) with ``derivative="exact"``, (q, qdot, z1, z2) with

@@ -25,10 +25,9 @@ function of the nonlinear closed loop near q*.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import scipy.linalg
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError, GainError, UnstabilisableError
 from ..robot import Robot
@@ -48,7 +47,7 @@ def _fmt(z: complex) -> str:
     return f"{z.real:.4g}" if abs(z.imag) <= 1e-12 * max(1.0, abs(z)) else f"{z:.4g}"
 
 
-def _weight(name: str, value: Any, size: int, strict: bool) -> np.ndarray:
+def _weight(name: str, value: ArrayLike, size: int, strict: bool) -> np.ndarray:
     """A weight matrix from a scalar, a diagonal (size,) or a (size, size) array, checked."""
     arr = np.asarray(value, dtype=float)
     if arr.ndim == 0:
@@ -79,7 +78,7 @@ def _weight(name: str, value: Any, size: int, strict: bool) -> np.ndarray:
 
 
 def bryson_weights(
-    robot: Robot, q_max: Any, v_max: Any, tau_max: Any
+    robot: Robot, q_max: ArrayLike, v_max: ArrayLike, tau_max: ArrayLike
 ) -> tuple[np.ndarray, np.ndarray]:
     """Bryson's rule: Q = diag(1/q_max^2, 1/v_max^2), R = diag(1/tau_max^2).
 
@@ -193,7 +192,13 @@ class LQR:
     ((1, 4), True)
     """
 
-    def __init__(self, robot: Robot, q_star: Any, Q: Any = None, R: Any = None) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        q_star: ArrayLike,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+    ) -> None:
         lin = linearize(robot, q_star)
         n, m = robot.n, robot.m
         self.robot = robot
@@ -228,31 +233,33 @@ class LQR:
         """0: a static state feedback."""
         return 0
 
-    def initial_state(self, q0: Any, v0: Any) -> np.ndarray:
+    def initial_state(self, q0: ArrayLike, v0: ArrayLike) -> np.ndarray:
         """The (empty) controller state."""
         return np.zeros(0)
 
-    def control(self, q: Any, v: Any, xi: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    def control(
+        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(tau (m,) [N] or [N m], empty state rate): the engine's controller protocol."""
         return self.torque(q, v), np.zeros(0)
 
-    def with_setpoint(self, q_star: Any) -> LQR:
+    def with_setpoint(self, q_star: ArrayLike) -> LQR:
         """The LQR with the same weights at another equilibrium (linearisation and CARE
         solved anew there)."""
         return type(self)(self.robot, q_star, self.Q, self.R)
 
-    def state_jump(self, new: Any, xi: Any) -> np.ndarray:
+    def state_jump(self, new: object, xi: ArrayLike) -> np.ndarray:
         """No controller state to carry across a set-point change."""
         return np.zeros(0)
 
     # ------------------------------------------------------------------ the law
-    def error(self, q: Any, v: Any) -> np.ndarray:
+    def error(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """x - x* = (q - q*, qdot), (2n,)."""
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
         return np.concatenate([q - self.q_star, v])
 
-    def torque(self, q: Any, v: Any) -> np.ndarray:
+    def torque(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """tau = tau* - K (x - x*), (m,) [N] or [N m]."""
         return self.tau_star - self.K @ self.error(q, v)
 
@@ -283,12 +290,12 @@ class LQR:
         )
 
     # ------------------------------------------------------------------ Lyapunov function
-    def lyapunov(self, q: Any, v: Any) -> float:
+    def lyapunov(self, q: ArrayLike, v: ArrayLike) -> float:
         """V(x) = (x - x*)^T P (x - x*), the CARE's quadratic Lyapunov function."""
         e = self.error(q, v)
         return float(e @ self.P @ e)
 
-    def lyapunov_rate(self, q: Any, v: Any) -> float:
+    def lyapunov_rate(self, q: ArrayLike, v: ArrayLike) -> float:
         """dV/dt = 2 (x - x*)^T P f(x) along the **nonlinear** closed loop on the nominal
         model, f(x) = (qdot, qdd(q, qdot, tau(q, qdot))) by ``pin.aba``. Near x* it tends
         to -(x - x*)^T (Q + K^T R K)(x - x*)."""

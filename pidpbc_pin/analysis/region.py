@@ -42,15 +42,22 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, domain_text, evidence, evidence_text
+from ._types import DomainLike
 
-__all__ = ["MD_TOLERANCE", "RegionEstimate", "region_of_attraction"]
+if TYPE_CHECKING:
+    from ..controller import PIDPBC
+    from ..robot import Robot
+    from ..simulation import Controller
+
+__all__ = ["MD_TOLERANCE", "QuadraticLyapunov", "RegionEstimate", "region_of_attraction"]
 
 #: Relative smallest eigenvalue of M_d under which M_d counts as not positive definite.
 MD_TOLERANCE = 1e-9
@@ -62,13 +69,39 @@ SEGMENT_POINTS = 24
 DET_MARGIN = 0.05
 
 
+@runtime_checkable
+class QuadraticLyapunov(Protocol):
+    """A controller with a quadratic Lyapunov function (the :class:`~pidpbc_pin.LQR`):
+    :math:`V = \\tilde x^\\top P \\tilde x`, :math:`\\tilde x = (q - q^\\star, \\dot q)`.
+
+    Attributes:
+        robot: the nominal :class:`~pidpbc_pin.Robot`.
+        q_star: the equilibrium (n,) [rad]/[m].
+        P: the (2 n, 2 n) positive definite matrix of V.
+    """
+
+    q_star: np.ndarray
+    P: np.ndarray
+
+    @property
+    def robot(self) -> Robot: ...
+
+    def lyapunov(self, q: ArrayLike, v: ArrayLike) -> float:
+        """V at the state (q, v)."""
+        ...
+
+    def lyapunov_rate(self, q: ArrayLike, v: ArrayLike) -> float:
+        """dV/dt of the nonlinear closed loop at the state (q, v)."""
+        ...
+
+
 # ---------------------------------------------------------------------------- sample bank
 class _Bank:
     """Gain-independent quantities of a robot at seeded configurations ``qs`` (N, n):
     the blocks of M(q_u), V_u(q_u) and V_N(q_u), from which K(q_u), M_d(q_u) and V_d(q) of
     any gains follow by a few vectorised products (eq. (15) [bark0], (32) [mdph], (34) [vdph])."""
 
-    def __init__(self, robot: Any, qs: np.ndarray) -> None:
+    def __init__(self, robot: Robot, qs: np.ndarray) -> None:
         s, m = robot.s, robot.m
         N = len(qs)
         self.qs = qs
@@ -201,7 +234,7 @@ class RegionEstimate(Result):
         """No state but the equilibrium is certified."""
         return not self.level > self.minimum
 
-    def contains(self, q: Any, v: Any = None) -> bool:
+    def contains(self, q: ArrayLike, v: ArrayLike | None = None) -> bool:
         """Whether the state (q, v) (v = 0 by default) lies in the certified region.
 
         Conservative: for the PID-PBC it tests ``H_d(q, v) <= level`` **and** that the
@@ -299,7 +332,7 @@ class RegionEstimate(Result):
             f"samples={self.samples}",
         ]
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         return {
             **evidence(self.samples, self.seed, self.domain),
             "controller": self.controller,
@@ -324,7 +357,7 @@ class _PidpbcLevel:
     """Evaluation of the PID-PBC conditions and H_d for one controller (exact values, one
     configuration at a time, for refinement and membership)."""
 
-    def __init__(self, ctrl: Any, det_margin: float) -> None:
+    def __init__(self, ctrl: PIDPBC, det_margin: float) -> None:
         self.ctrl = ctrl
         self.det_star = ctrl.det_gain(ctrl.q_star)
         self.det_margin = det_margin
@@ -376,13 +409,13 @@ class _PidpbcLevel:
         return q, v
 
 
-def _gains_at(ctrl: Any) -> tuple[float, float, float, np.ndarray, np.ndarray]:
+def _gains_at(ctrl: PIDPBC) -> tuple[float, float, float, np.ndarray, np.ndarray]:
     g = ctrl.gains
     return g.ke, g.ka, g.ku, ctrl.KI, ctrl.KD
 
 
 def _refine_boundary(
-    ctrl: Any, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, face: int
+    ctrl: PIDPBC, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, face: int
 ) -> np.ndarray:
     """Minimise V_d over one face of the box from a sample on it (L-BFGS-B)."""
     from scipy.optimize import minimize
@@ -503,7 +536,7 @@ def _pidpbc_candidates(
 
 
 def _pidpbc_region(
-    ctrl: Any,
+    ctrl: PIDPBC,
     box: tuple[np.ndarray, np.ndarray],
     samples: int,
     seed: int,
@@ -549,7 +582,7 @@ def _pidpbc_region(
     )
 
 
-def _segment_potential(ctrl: Any, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+def _segment_potential(ctrl: PIDPBC, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
     """V_d at the k - 1 interior points t = j/k of the segment from q* to q, (k - 1, n) and
     (k - 1,).
 
@@ -577,7 +610,7 @@ def _segment_potential(ctrl: Any, q: np.ndarray, k: int) -> tuple[np.ndarray, np
     return np.array(points), np.array(values)
 
 
-def _hessian_ok(ctrl: Any) -> bool:
+def _hessian_ok(ctrl: PIDPBC) -> bool:
     """The Hessian of V_d at q* (A7's isolated minimum, see PIDPBC.check_gains) is > 0."""
     robot = ctrl.robot
     g, s, m = ctrl.gains, robot.s, robot.m
@@ -598,7 +631,11 @@ def _ball(rng: np.random.Generator, count: int, dim: int) -> np.ndarray:
 
 
 def _quadratic_region(
-    ctrl: Any, box: tuple[np.ndarray, np.ndarray], samples: int, seed: int, refine: bool
+    ctrl: QuadraticLyapunov,
+    box: tuple[np.ndarray, np.ndarray],
+    samples: int,
+    seed: int,
+    refine: bool,
 ) -> RegionEstimate:
     """:func:`region_of_attraction` for a controller with a quadratic Lyapunov function
     :math:`V = \\tilde x^\\top P \\tilde x`, :math:`\\tilde x = (q - q^\\star, \\dot q)`.
@@ -707,8 +744,8 @@ def _refine_rate(
 
 # ---------------------------------------------------------------------------- entry point
 def region_of_attraction(
-    ctrl: Any,
-    domain: Any = None,
+    ctrl: Controller,
+    domain: DomainLike = None,
     samples: int = 2048,
     seed: int = 0,
     *,
@@ -789,7 +826,7 @@ def region_of_attraction(
                 "loop and H_d is no longer its Lyapunov function"
             )
         return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine))
-    if hasattr(ctrl, "P") and hasattr(ctrl, "lyapunov_rate"):
+    if isinstance(ctrl, QuadraticLyapunov):
         return _quadratic_region(ctrl, box, samples, seed, bool(refine))
     raise ConfigurationError(
         f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "

@@ -28,14 +28,25 @@ from __future__ import annotations
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import validation
 from ..errors import ConfigurationError, GainError, PidPbcError
 from ..reports import Result, domain_text, evidence
-from .region import DET_MARGIN, _Bank, _boundary_samples
+from ._types import DomainLike
+from .region import DET_MARGIN, RegionEstimate, _Bank, _boundary_samples
+
+if TYPE_CHECKING:
+    from ..assumptions import AssumptionReport
+    from ..controller import PIDPBC, GainReport, Gains
+    from ..robot import Robot
+    from ..simulation import Controller
+
+#: A gain as :class:`~pidpbc_pin.Gains` holds it: a number or an (m, m) matrix.
+GainValue = float | np.ndarray
 
 __all__ = ["NominalRun", "TuningResult", "nominal_run", "tune_gains"]
 
@@ -95,7 +106,7 @@ class NominalRun(Result):
             f"final_error={self.final_error:.3g}",
         ]
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         return {
             "q0": self.q0,
             "t_final": self.t_final,
@@ -106,7 +117,11 @@ class NominalRun(Result):
 
 
 def nominal_run(
-    ctrl: Any, q0: Any = None, t_final: float = 10.0, domain: Any = None, step: float = 0.1
+    ctrl: Controller,
+    q0: ArrayLike | None = None,
+    t_final: float = 10.0,
+    domain: DomainLike = None,
+    step: float = 0.1,
 ) -> NominalRun:
     """Peak |tau| of a nominal run of a PID-PBC: from rest at ``q0``, ``t_final`` seconds.
 
@@ -140,7 +155,7 @@ def nominal_run(
     )
 
 
-def _nominal_step(step: Any) -> float:
+def _nominal_step(step: object) -> float:
     """``step`` of :func:`nominal_run`: a number in (0, 1]."""
     if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, float, np.number)):
         raise ConfigurationError(f"step must be a number in (0, 1], got {step!r:.40}")
@@ -179,12 +194,12 @@ class TuningResult(Result):
 
     _css = "pidpbc-tuning"
 
-    gains: Any
-    controller: Any
+    gains: Gains
+    controller: PIDPBC
     decay_rate: float
     poles: np.ndarray
-    report: Any
-    region: Any
+    report: GainReport
+    region: RegionEstimate
     nominal: NominalRun
     objective: str
     value: float
@@ -244,7 +259,7 @@ class TuningResult(Result):
             f"decay_rate={self.decay_rate:.4g}",
         ]
 
-    def _content(self) -> dict[str, Any]:
+    def _content(self) -> dict[str, object]:
         g = self.gains
         return {
             **evidence(self.samples, self.seed, self.domain),
@@ -265,8 +280,8 @@ class TuningResult(Result):
         }
 
 
-def _gains_repr(g: Any) -> str:
-    def fmt(x: Any) -> str:
+def _gains_repr(g: Gains) -> str:
+    def fmt(x: GainValue) -> str:
         a = np.asarray(x, dtype=float)
         if a.ndim == 0:
             return f"{float(a):.4g}"
@@ -280,7 +295,7 @@ def _gains_repr(g: Any) -> str:
     )
 
 
-def gains_text(gains: Any) -> str:
+def gains_text(gains: Gains) -> str:
     """``ke=..,ka=..,ku=..,KP=..,KI=..,KD=..``, the ``--gains`` syntax of ``pidpbc
     simulate``, with every digit kept (the line reproduces the gains exactly).
 
@@ -310,10 +325,10 @@ _INFEASIBLE = 1e6
 class _Problem:
     """Everything the objective needs, fixed before the search."""
 
-    robot: Any
+    robot: Robot
     q_star: np.ndarray
     cancel: bool
-    report: Any
+    report: AssumptionReport
     bank: _Bank
     boundary: _Bank
     VN_star: np.ndarray
@@ -330,11 +345,11 @@ class _Problem:
 
 
 def _problem(
-    robot: Any,
+    robot: Robot,
     q_star: np.ndarray,
     cancel: bool,
-    report: Any,
-    box: Any,
+    report: AssumptionReport,
+    box: tuple[np.ndarray, np.ndarray],
     samples: int,
     seed: int,
     det_margin: float,
@@ -368,13 +383,13 @@ def _problem(
     )
 
 
-def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Any:
+def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Gains:
     """Gains (k_e = 1, k_a = +-1) from the log10-magnitudes x = (|k_u|, K_P, K_I, K_D)."""
     from ..controller import Gains
 
     k = m if diagonal else 1
 
-    def mat(v: np.ndarray) -> Any:
+    def mat(v: np.ndarray) -> GainValue:
         return np.diag(10.0**v) if diagonal else float(10.0 ** v[0])
 
     return Gains(
@@ -387,7 +402,11 @@ def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Any
     )
 
 
-def _margins(p: _Problem, g: Any) -> dict[str, tuple[float, np.ndarray | None]]:
+#: The tuner's constraints: name -> (margin, worst sample or None); each margin must be >= 0.
+_Margins = dict[str, tuple[float, np.ndarray | None]]
+
+
+def _margins(p: _Problem, g: Gains) -> dict[str, tuple[float, np.ndarray | None]]:
     """The tuner's constraints for gains g as (margin, worst sample): each margin must be
     >= 0. A5: min det K(q_u)/det K(q_u*) - det_margin; A7: min eig(M_d)/max eig(M_d) -
     TUNE_MD_FLOOR on the samples, and the same for the Hessian of V_d at q*."""
@@ -412,17 +431,17 @@ def _margins(p: _Problem, g: Any) -> dict[str, tuple[float, np.ndarray | None]]:
     return out
 
 
-def _violation(margins: Mapping[str, tuple[float, Any]]) -> float:
+def _violation(margins: Mapping[str, tuple[float, np.ndarray | None]]) -> float:
     return float(sum(max(0.0, -v) for v, _ in margins.values()))
 
 
-def decay_rate(ctrl: Any) -> tuple[float, np.ndarray]:
+def decay_rate(ctrl: PIDPBC) -> tuple[float, np.ndarray]:
     """(-max Re lambda, poles) of the PID-PBC linearised at (q*, 0, z1*): ``ctrl.poles()``."""
     poles = np.asarray(ctrl.poles())
     return float(-poles.real.max()), poles
 
 
-def _region_fraction(p: _Problem, g: Any) -> float:
+def _region_fraction(p: _Problem, g: Gains) -> float:
     """Fraction of the samples at rest below the smallest V_d on the domain's boundary (the
     region's level once A5 and A7 hold on the samples; connectivity is not checked here)."""
     m, s = p.robot.m, p.robot.s
@@ -439,10 +458,10 @@ class _Objective:
     def __init__(self, p: _Problem, ka: float, sku: float) -> None:
         self.p, self.ka, self.sku = p, ka, sku
         self.evaluations = 0
-        self.least: tuple[float, Any, dict[str, Any]] | None = None  # least-violating
+        self.least: tuple[float, Gains, _Margins] | None = None  # least-violating
         self._cache: dict[bytes, float] = {}
 
-    def gains(self, x: np.ndarray) -> Any:
+    def gains(self, x: np.ndarray) -> Gains:
         return _unpack(
             np.asarray(x, dtype=float), self.ka, self.sku, self.p.robot.m, self.p.diagonal
         )
@@ -515,7 +534,7 @@ def _search(
 
 
 # ---------------------------------------------------------------------------- structure
-def _sign_of_keku(robot: Any, q_star: np.ndarray) -> float:
+def _sign_of_keku(robot: Robot, q_star: np.ndarray) -> float:
     """sign(k_e k_u) that A7 asks for, from the Hessian of V_u at q_u* (module docstring).
 
     Raises:
@@ -554,7 +573,9 @@ def _sign_of_keku(robot: Any, q_star: np.ndarray) -> float:
     return 1.0 if lam[0] > 0 else -1.0
 
 
-def _patterns(sigma: float, lemma1: Any) -> tuple[list[tuple[float, float]], bool, list[str]]:
+def _patterns(
+    sigma: float, lemma1: bool | Literal["auto"]
+) -> tuple[list[tuple[float, float]], bool, list[str]]:
     """Sign patterns (k_a, sign k_u) to search with k_e = 1, whether Lemma 1 holds on them,
     and notes."""
     notes: list[str] = []
@@ -574,7 +595,9 @@ def _patterns(sigma: float, lemma1: Any) -> tuple[list[tuple[float, float]], boo
     return [(1.0, -1.0), (-1.0, -1.0)], False, notes
 
 
-def _infeasible(objs: list[_Objective], box: Any, robot: Any, det_margin: float) -> GainError:
+def _infeasible(
+    objs: list[_Objective], box: tuple[np.ndarray, np.ndarray], robot: Robot, det_margin: float
+) -> GainError:
     """The GainError for a search that found no gains meeting the conditions."""
     least = min((o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None)
     where = domain_text(robot.coordinate_names, box)
@@ -604,12 +627,12 @@ def _infeasible(objs: list[_Objective], box: Any, robot: Any, det_margin: float)
     )
 
 
-def _rounded(p: _Problem, g: Any) -> Any:
+def _rounded(p: _Problem, g: Gains) -> Gains:
     """g with every gain rounded to 4 significant digits if that still meets the
     constraints, else to 6, else g itself."""
     for digits in (4, 6):
 
-        def r(x: Any, d: int = digits) -> Any:
+        def r(x: GainValue, d: int = digits) -> GainValue:
             a = np.asarray(x, dtype=float)
             out = np.vectorize(lambda v: float(f"{v:.{d}g}"))(a)
             return float(out) if a.ndim == 0 else out
@@ -624,7 +647,7 @@ def _rounded(p: _Problem, g: Any) -> Any:
 
 
 # ---------------------------------------------------------------------------- entry point
-def _weights(objective: Any) -> dict[str, float] | None:
+def _weights(objective: object) -> dict[str, float] | None:
     """The weights of a mixed objective (a mapping), or None for "decay" / "region"."""
     if isinstance(objective, str) and objective in _OBJECTIVES:
         return None
@@ -652,7 +675,7 @@ def _weights(objective: Any) -> dict[str, float] | None:
 
 
 def _check_options(
-    objective: Any, lemma1: Any, det_margin: Any, maxiter: Any, popsize: Any
+    objective: object, lemma1: object, det_margin: object, maxiter: object, popsize: object
 ) -> None:
     _weights(objective)
     if (
@@ -671,16 +694,16 @@ def _check_options(
 
 
 def tune_gains(
-    robot: Any,
-    q_star: Any,
-    domain: Any = None,
-    objective: str = "decay",
+    robot: Robot,
+    q_star: ArrayLike | str,
+    domain: DomainLike = None,
+    objective: str | Mapping[str, float] = "decay",
     cancel_potential: bool = True,
     samples: int = 256,
     seed: int = 0,
     *,
     diagonal: bool = False,
-    lemma1: Any = "auto",
+    lemma1: bool | Literal["auto"] = "auto",
     det_margin: float = DET_MARGIN,
     maxiter: int = 30,
     popsize: int = 8,
@@ -768,19 +791,19 @@ def tune_gains(
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
     probe = PIDPBC(robot, Gains(ke=1.0, ka=1.0, ku=2.0), q_star, cancel_potential, _report=report)
-    q_star = probe.q_star
+    q_eq = probe.q_star
     box = validation.domain(robot, domain)
-    if np.any(q_star < box[0]) or np.any(q_star > box[1]):
+    if np.any(q_eq < box[0]) or np.any(q_eq > box[1]):
         raise ConfigurationError(
             "the domain must contain q* = "
-            + np.array2string(q_star, precision=4, separator=", ")
+            + np.array2string(q_eq, precision=4, separator=", ")
             + "; it is "
             + domain_text(robot.coordinate_names, box)
         )
-    patterns, holds1, notes = _patterns(_sign_of_keku(robot, q_star), lemma1)
+    patterns, holds1, notes = _patterns(_sign_of_keku(robot, q_eq), lemma1)
     p = _problem(
         robot,
-        q_star,
+        q_eq,
         bool(cancel_potential),
         report,
         box,
@@ -812,7 +835,7 @@ def tune_gains(
 
 def _result(
     p: _Problem,
-    gains: Any,
+    gains: Gains,
     holds1: bool,
     notes: list[str],
     mixed: tuple[str, _Mix] | None,
@@ -907,7 +930,7 @@ class _Mix:
             return None
         return rate, _region_fraction(p, g), float(run.peak_torque.max())
 
-    def run(self, x0: np.ndarray) -> Any:
+    def run(self, x0: np.ndarray) -> Gains:
         from scipy.optimize import minimize
 
         start = self._terms(x0)

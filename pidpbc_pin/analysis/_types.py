@@ -1,0 +1,26 @@
+"""Type aliases of the analysis layer's inputs (for annotations; nothing is checked here).
+
+All arrays are NumPy float64 once validated, coordinates in the paper's order q = (q_u, q_a).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import TypeAlias
+
+from numpy.typing import ArrayLike
+
+__all__ = ["DomainLike", "GridLike", "NoiseLike"]
+
+#: A configuration box [rad]/[m]: ``None`` (the robot's default domain), a dict
+#: ``{joint: (lower, upper)}`` overriding it for some joints, or a pair (lower, upper) of
+#: arrays (n,) (see :func:`pidpbc_pin.validation.domain`).
+DomainLike: TypeAlias = "Mapping[str, Sequence[float]] | Sequence[ArrayLike] | None"
+
+#: The initial configurations of a basin map [rad]/[m]: ``{joint: values}`` over one or two
+#: coordinates (the others at q*), or an (N, n) array of configurations.
+GridLike: TypeAlias = "Mapping[str, ArrayLike] | ArrayLike"
+
+#: Standard deviation of sensor noise: one number for q and qdot, or a pair
+#: (std_q [rad]/[m], std_qdot [rad/s]/[m/s]).
+NoiseLike: TypeAlias = "float | Sequence[float]"
