@@ -339,8 +339,8 @@ class BatchResult(Result):
     def _title(self) -> str:
         return f"BatchResult for {self.robot_name!r}"
 
-    def _lines(self) -> list[str]:
-        return [f"  {k}: {v}" for k, v in self._stats()] + self._failures(self._FAILURES)
+    def _lines(self, failures: int = _FAILURES) -> list[str]:
+        return [f"  {k}: {v}" for k, v in self._stats()] + self._failures(failures)
 
     def _table(self) -> Table | None:
         if not len(self):
@@ -385,7 +385,7 @@ class BatchResult(Result):
         """A text summary: counts per status, cost, error and settling statistics of the
         successful runs, the messages of the first ``failures`` runs that did not succeed,
         and the rows of the first runs."""
-        return self._render([f"  {k}: {v}" for k, v in self._stats()] + self._failures(failures))
+        return self._render(self._lines(failures))
 
 
 # ---------------------------------------------------------------------------- the workers

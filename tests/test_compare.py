@@ -10,7 +10,12 @@ import numpy as np
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin.analysis.compare import _overshoot, _scale_xml, mismatched_plants
+from pidpbc_pin.analysis.compare import (
+    _overshoot,
+    _perturbations,
+    _scale_xml,
+    mismatched_plants,
+)
 
 PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 DOMAIN = {"pendulum": (-0.3, 0.9)}
@@ -175,3 +180,12 @@ def test_bad_calls_are_refused(controllers, scenarios):
         pp.compare([crane], {"q0": Q0})
     with pytest.raises(pp.ConfigurationError, match="made by pp.compare"):
         pp.Comparison(None, None)
+
+
+def test_the_model_sweep_needs_a_robot():
+    # a robot known only by its sizes and names (the RobotLike protocol) cannot be rescaled
+    robot = types.SimpleNamespace(name="sizes_only", n=2, s=1, m=1)
+    sc = pp.Scenarios(q0=Q0, noise=None, saturation=None)
+    with pytest.raises(pp.ConfigurationError, match="SimpleNamespace: give Scenarios"):
+        _perturbations(robot, sc, None)
+    assert _perturbations(robot, pp.Scenarios(q0=Q0, mass_length=0.0, noise=None), None) == []

@@ -237,7 +237,9 @@ class BasinMap(Result):
             f"{self.tolerance:g} [rad]/[m]"
         )
 
-    def _char_map(self) -> list[str]:
+    def _pre(self) -> list[str]:
+        """The grid drawn in characters (o converged, u unsettled, x diverged, s stopped),
+        for grids of at most 60 points a side."""
         if not self.axes or max(self.shape) > 60:
             return []
         sym = np.vectorize(lambda k: _SYMBOL[BASIN_OUTCOMES[k]])(self.grid())
@@ -265,9 +267,6 @@ class BasinMap(Result):
             f"  {counts}: {self.fraction:.1%} converged",
             f"  {self.criterion()}",
         ]
-
-    def _pre(self) -> list[str]:
-        return self._char_map()
 
     def _repr_items(self) -> list[str]:
         return [self.controller, f"points={len(self)}", f"fraction={self.fraction:.3g}"]
