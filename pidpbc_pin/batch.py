@@ -355,7 +355,7 @@ class BatchResult(Result):
                 np.array2string(r.peak_torque, precision=4),
                 f"{r.wall_time * 1e3:.3g}",
             )
-            for r in list(self)[: self._ROWS]
+            for r in map(self._row, range(min(len(self), self._ROWS)))
         )
         return Table(head, rows)
 
