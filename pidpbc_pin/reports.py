@@ -7,7 +7,8 @@ derives from :class:`Result`, which writes once, for all of them:
   ``None``, arrays become lists of floats). Its first keys are the same for every result
   (:data:`SHARED_KEYS`): ``result`` (the class name), ``robot`` (the robot's name) and
   ``coordinate_names`` (the coordinate order q = (q_u, q_a), or ``None`` for a table over
-  several orders); a result resting on seeded samples adds ``samples``, ``seed`` and
+  several orders), except in :class:`~pidpbc_pin.Comparison`, keyed by controller, whose
+  rows open with them; a result resting on seeded samples adds ``samples``, ``seed`` and
   ``domain`` (``{"lower": [...], "upper": [...]}``, :data:`EVIDENCE_KEYS`); the rest are the
   result's own;
 * ``to_json()``: that dict as standard JSON text;
@@ -17,7 +18,8 @@ derives from :class:`Result`, which writes once, for all of them:
 
 A result class supplies hooks only: :meth:`Result._title`, :meth:`Result._lines`,
 :meth:`Result._table`, :meth:`Result._pre`, :meth:`Result._footer` (what the summary shows),
-:meth:`Result._content` (its own ``to_dict`` entries) and :meth:`Result._repr_items`.
+:meth:`Result._content` (its own ``to_dict`` entries), :meth:`Result._arrange` (their
+layout) and :meth:`Result._repr_items`.
 
 :class:`~pidpbc_pin.AssumptionReport` (:func:`~pidpbc_pin.check_assumptions`, A1-A4, A6,
 A8, A9) and :class:`~pidpbc_pin.GainReport` (:meth:`~pidpbc_pin.PIDPBC.check_gains`, A5,
@@ -238,21 +240,26 @@ class Result:
         """The parts of ``repr`` inside the parentheses."""
         return [repr(self._robot_name())]
 
+    def _arrange(self, head: dict[str, object], content: dict[str, object]) -> dict[str, object]:
+        """The ``to_dict`` layout: the shared keys ``head``, then ``content`` (a table keyed
+        by row, :class:`~pidpbc_pin.Comparison`, puts ``head`` in every row instead)."""
+        clash = sorted(set(head) & set(content))
+        if clash:  # pragma: no cover - a subclass bug, caught by the tests of every result
+            raise TypeError(f"{type(self).__name__}._content() redefines {clash}")
+        return {**head, **content}
+
     # ------------------------------------------------------------------ export
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable dict: the :data:`SHARED_KEYS`, then the result's own entries
-        (``json.dumps(result.to_dict())`` works; NaN and infinities are ``None``)."""
+        (``json.dumps(result.to_dict())`` works; NaN and infinities are ``None``); a table
+        keyed by row has the shared keys in each row (:meth:`_arrange`)."""
         names = self._coordinate_names()
         head: dict[str, object] = {
             "result": type(self).__name__,
             "robot": self._robot_name(),
             "coordinate_names": None if names is None else list(names),
         }
-        content = self._content()
-        clash = sorted(set(head) & set(content))
-        if clash:  # pragma: no cover - a subclass bug, caught by the tests of every result
-            raise TypeError(f"{type(self).__name__}._content() redefines {clash}")
-        return jsonable({**head, **content})
+        return jsonable(self._arrange(head, self._content()))
 
     def to_json(self, indent: int | None = None) -> str:
         """:meth:`to_dict` as standard JSON text (no NaN)."""

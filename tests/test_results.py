@@ -148,15 +148,20 @@ def test_to_dict_is_json_with_the_shared_keys(results, kind, incline):
     text = json.dumps(d, allow_nan=False)  # standard JSON: no NaN, no Infinity
     assert json.loads(text) == d == json.loads(res.to_json())
     assert json.loads(res.to_json(indent=2)) == d
-    assert tuple(d)[:3] == SHARED_KEYS, (kind, tuple(d)[:3])
-    assert d["result"] == type(res).__name__
-    robot = "cart_pole" if kind == "ActuationTable" else incline.name
-    assert d["robot"] == robot, kind
-    if kind == "ActuationTable":  # a table over several coordinate orders
-        assert d["coordinate_names"] is None
-        assert all("coordinate_names" in c for c in d["choices"])
-    else:
-        assert d["coordinate_names"] == list(incline.coordinate_names), kind
+    # a table keyed by controller: the shared keys open every row
+    heads = [d[r.label] for r in res.rows] if kind == "Comparison" else [d]
+    if kind == "Comparison":
+        assert list(d) == ["PID-PBC", "LQR"]
+    for head in heads:
+        assert tuple(head)[:3] == SHARED_KEYS, (kind, tuple(head)[:3])
+        assert head["result"] == type(res).__name__
+        robot = "cart_pole" if kind == "ActuationTable" else incline.name
+        assert head["robot"] == robot, kind
+        if kind == "ActuationTable":  # a table over several coordinate orders
+            assert head["coordinate_names"] is None
+            assert all("coordinate_names" in c for c in d["choices"])
+        else:
+            assert head["coordinate_names"] == list(incline.coordinate_names), kind
     if hasattr(res, "domain"):  # rests on seeded samples of a box
         assert set(EVIDENCE_KEYS) <= set(d), kind
         assert d["samples"] == res.samples and d["seed"] == res.seed, kind
@@ -356,9 +361,3 @@ def test_table_aligns_text_and_colours_verdicts():
     assert page.count("<tr>") == 3
     assert "style='color:#1a7f37'>yes" in page and "style='color:#cf222e'>NO" in page
     assert Table(("a", "b"), ()).text() == ["a  b", "-  -"]
-
-
-def test_comparison_labels_must_not_be_shared_keys(paper, lqr):
-    sc = pp.Scenarios(q0=[0.2, -0.3], t_final=1.0, region_samples=16)
-    with pytest.raises(pp.ConfigurationError, match="'robot'"):
-        pp.compare([paper, lqr], sc, labels=["robot", "LQR"])

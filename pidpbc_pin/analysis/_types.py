@@ -8,11 +8,15 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import TypeAlias
 
+import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["DomainLike", "GridLike", "NoiseLike"]
+__all__ = ["Box", "DomainLike", "GridLike", "NoiseLike"]
 
-#: A configuration box [rad]/[m]: ``None`` (the robot's default domain), a dict
+#: A validated configuration box (lower, upper): two read-only float64 arrays (n,) [rad]/[m].
+Box: TypeAlias = "tuple[np.ndarray, np.ndarray]"
+
+#: A configuration box [rad]/[m] as given: ``None`` (the robot's default domain), a dict
 #: ``{joint: (lower, upper)}`` overriding it for some joints, or a pair (lower, upper) of
 #: arrays (n,) (see :func:`pidpbc_pin.validation.domain`).
 DomainLike: TypeAlias = "Mapping[str, Sequence[float]] | Sequence[ArrayLike] | None"

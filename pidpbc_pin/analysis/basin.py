@@ -423,8 +423,7 @@ def basin_map(
     t_final = _check_positive("t_final", t_final, "[s]")
     tolerance = _check_positive("tolerance", tolerance, "[rad]/[m]")
     q0, axes, values = grid_states(ctrl, grid)
-    if v0 is not None:
-        v0 = np.array(robot.check_vector(v0, "v0"))
+    v0 = None if v0 is None else np.array(robot.check_vector(v0, "v0"))
     kwargs.setdefault("n_out", 51)
     runs = simulate_many(ctrl, q0, v0, t_final=t_final, n_jobs=n_jobs, backend=backend, **kwargs)
     err = np.abs(runs.final_error).max(axis=1)

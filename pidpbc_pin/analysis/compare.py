@@ -30,7 +30,7 @@ import numpy as np
 
 from .. import validation
 from ..errors import ConfigurationError, PidPbcError
-from ..reports import SHARED_KEYS, Result, Table
+from ..reports import Result, Table
 from ._types import DomainLike, GridLike, NoiseLike
 from .basin import BasinMap, basin_map
 from .region import RegionEstimate
@@ -326,9 +326,9 @@ class Comparison(Result):
         robust_outcomes: label -> per-run outcome (True converged) of those runs.
         robot_name, coordinate_names: the controllers' robot and its coordinate order.
 
-    Summaries, ``to_dict`` (the :data:`~pidpbc_pin.reports.SHARED_KEYS`, then one entry per
-    controller under its label, which therefore may not be one of those keys) and
-    ``to_json`` come from :class:`~pidpbc_pin.reports.Result`.
+    Summaries, ``to_dict`` and ``to_json`` come from :class:`~pidpbc_pin.reports.Result`;
+    ``to_dict`` is a table keyed by label: ``{label: row}``, each row opening with the
+    :data:`~pidpbc_pin.reports.SHARED_KEYS`.
     """
 
     _css = "pidpbc-compare"
@@ -351,12 +351,6 @@ class Comparison(Result):
             raise ConfigurationError(
                 "Comparison is made by pp.compare(controllers, scenarios); got rows "
                 f"{self.rows!r:.40} and scenarios {self.scenarios!r:.40}"
-            )
-        taken = [r.label for r in self.rows if r.label in SHARED_KEYS]
-        if taken:
-            raise ConfigurationError(
-                f"Comparison label {taken[0]!r} is a key of every result's to_dict(); "
-                f"labels may be anything but {', '.join(map(repr, SHARED_KEYS))}"
             )
 
     def __getitem__(self, label: str) -> ComparisonRow:
@@ -405,6 +399,10 @@ class Comparison(Result):
         return pd.DataFrame(recs).set_index("controller")
 
     # ------------------------------------------------------------------ Result hooks
+    def _arrange(self, head: dict[str, object], content: dict[str, object]) -> dict[str, object]:
+        """``{label: {**head, **row}}``: the shared keys in every controller's row."""
+        return {label: {**head, **cast(dict[str, object], row)} for label, row in content.items()}
+
     def _content(self) -> dict[str, object]:
         """One entry per controller, under its label."""
         return {
@@ -611,7 +609,7 @@ def _labels(controllers: Sequence[Controller], labels: object) -> list[str]:
         for c in controllers:
             base = type(c).__name__
             k, name = 2, base
-            while name in out or name in SHARED_KEYS:
+            while name in out:
                 name, k = f"{base} {k}", k + 1
             out.append(name)
         return out
@@ -621,11 +619,10 @@ def _labels(controllers: Sequence[Controller], labels: object) -> list[str]:
         or len(labels) != len(controllers)
         or not all(isinstance(x, str) for x in labels)
         or len(set(labels)) != len(labels)
-        or any(x in SHARED_KEYS for x in labels)
     ):
         raise ConfigurationError(
-            f"labels must be {len(controllers)} distinct strings, one per controller, other "
-            f"than {', '.join(map(repr, SHARED_KEYS))}, got {labels!r:.80}"
+            f"labels must be {len(controllers)} distinct strings, one per controller, got "
+            f"{labels!r:.80}"
         )
     return list(labels)
 

@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike
 from .. import validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, domain_text, evidence, evidence_text
-from ._types import DomainLike
+from ._types import Box, DomainLike
 
 if TYPE_CHECKING:
     from ..controller import PIDPBC
@@ -631,11 +631,7 @@ def _ball(rng: np.random.Generator, count: int, dim: int) -> np.ndarray:
 
 
 def _quadratic_region(
-    ctrl: QuadraticLyapunov,
-    box: tuple[np.ndarray, np.ndarray],
-    samples: int,
-    seed: int,
-    refine: bool,
+    ctrl: QuadraticLyapunov, box: Box, samples: int, seed: int, refine: bool
 ) -> RegionEstimate:
     """:func:`region_of_attraction` for a controller with a quadratic Lyapunov function
     :math:`V = \\tilde x^\\top P \\tilde x`, :math:`\\tilde x = (q - q^\\star, \\dot q)`.
@@ -695,11 +691,7 @@ def _quadratic_region(
         e = np.sqrt(level) * np.linalg.solve(L.T, _ball(g, 1, 2 * n)[0])
         return q_star + e[:n], e[n:]
 
-    qs = np.random.default_rng([seed, 2]).uniform(lo, hi, size=(samples, n))
-    Pqq = P[:n, :n]
-    frac = float(np.mean(np.einsum("ki,ij,kj->k", qs - q_star, Pqq, qs - q_star) <= level))
-    half = np.sqrt(level * np.diag(np.linalg.inv(Pqq)))
-    extent = (np.maximum(q_star - half, lo), np.minimum(q_star + half, hi))
+    frac, extent = _ellipsoid_at_rest(P[:n, :n], q_star, box, level, samples, seed)
     return RegionEstimate(
         controller=repr(ctrl),
         lyapunov="x^T P x (LQR)",
@@ -720,6 +712,20 @@ def _quadratic_region(
         _member=member,
         _draw=draw,
     )
+
+
+def _ellipsoid_at_rest(
+    Pqq: np.ndarray, q_star: np.ndarray, box: Box, level: float, samples: int, seed: int
+) -> tuple[float, Box]:
+    """The share of ``samples`` seeded configurations of the box, at rest, inside
+    :math:`\\{\\tilde q^\\top P_{qq} \\tilde q \\le c\\}`, and that ellipse's extent
+    per coordinate (its half-width :math:`\\sqrt{c\\,(P_{qq}^{-1})_{ii}}`), clipped to the
+    box."""
+    lo, hi = box
+    qs = np.random.default_rng([seed, 2]).uniform(lo, hi, size=(samples, len(q_star)))
+    frac = float(np.mean(np.einsum("ki,ij,kj->k", qs - q_star, Pqq, qs - q_star) <= level))
+    half = np.sqrt(level * np.diag(np.linalg.inv(Pqq)))
+    return frac, (np.maximum(q_star - half, lo), np.minimum(q_star + half, hi))
 
 
 def _refine_rate(
