@@ -47,6 +47,7 @@ __version__ = "0.1.0"
 _LAZY = {
     "AssumptionReport": "assumptions",
     "AssumptionResult": "assumptions",
+    "Result": "reports",
     "check_assumptions": "assumptions",
     "load_model": "models",
     "bundled_models": "models",
@@ -110,6 +111,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "PidPbcError",
     "PidPbcWarning",
     "RegionEstimate",
+    "Result",
     "Robot",
     "RunSummary",
     "SEC_6_2",
