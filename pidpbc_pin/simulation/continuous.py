@@ -5,11 +5,14 @@ integrated by ``scipy.integrate.DOP853`` (default; or another ``method``) steppi
 own, with the stop events located by Brent's method on the solver's dense output of the
 step where they change sign, as ``solve_ivp`` does; output samples are read from the dense
 output of the step covering them. The dense output (three more evaluations of the vector
-field a step for DOP853) is built only for the steps that need it.
+field a step for DOP853) is built only for the steps that need it. DOP853 runs as
+:class:`~pidpbc_pin.simulation.dop853.LeanDOP853`: scipy's steps, states and dense output
+bit for bit, with a fraction of the NumPy overhead a stage.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -23,10 +26,25 @@ _EVENT_STATUS = ("singular_gain", "diverged")
 _EPS = np.finfo(float).eps
 
 
+#: Whether ``method="DOP853"`` runs :class:`~pidpbc_pin.simulation.dop853.LeanDOP853`
+#: (scipy's own class when False: for comparisons in the tests and benchmarks).
+_LEAN_DOP853 = True
+
+
 def solver_class(method: str) -> Any:
-    """The scipy OdeSolver class of ``method`` (imported here: scipy.integrate is lazy)."""
+    """The scipy OdeSolver class of ``method`` (imported here: scipy.integrate is lazy).
+
+    DOP853 is :class:`~pidpbc_pin.simulation.dop853.LeanDOP853` (the same steps as scipy's
+    class, less overhead), or scipy's class where Numba cannot be imported.
+    """
     import scipy.integrate as si
 
+    if method == "DOP853" and _LEAN_DOP853:
+        try:
+            from .dop853 import LeanDOP853
+        except (ImportError, OSError):  # numba missing or broken: scipy's class serves
+            return si.DOP853
+        return LeanDOP853
     return getattr(si, method)
 
 
@@ -102,7 +120,7 @@ def integrate(
             return stop, solver.t, stop.x_ok if stop.x_ok is not None else stop.x, None
         t_old, t_new = solver.t_old, solver.t
         y_new = solver.y
-        if not np.all(np.isfinite(y_new)):
+        if not math.isfinite(y_new.dot(y_new)) and not np.all(np.isfinite(y_new)):
             stop = Stop(
                 "nan", t_new, np.array(y_new, dtype=float), "the integrated state", t_old, None
             )

@@ -1,0 +1,234 @@
+"""A lean ``scipy.integrate.DOP853``: the same method and step-size control, compiled hot parts.
+
+:class:`LeanDOP853` subclasses :class:`scipy.integrate.DOP853` and takes every number of the
+method from it: the Butcher tableau (``A``, ``B``, ``C``), the embedded error estimators
+(``E5``, ``E3``), the three extra stages of the dense output (``A_EXTRA``, ``C_EXTRA``) and its
+polynomial coefficients (``D``). What it replaces is only the per-step NumPy work around the
+vector field, which at the sizes of a robot (a state of a few to a few tens of entries) costs
+several times the arithmetic: each Runge-Kutta stage
+
+.. math::
+
+    Y_s = y + h \\sum_{j<s} a_{sj} k_j, \\qquad k_s = f(t + c_s h, Y_s),
+
+is one compiled call instead of five small array operations, and so are the error norm of
+Hairer's DOP853 (Hairer, Norsett, Wanner, *Solving ODEs I*, Sec. II.10),
+
+.. math::
+
+    \\mathrm{err} = |h| \\frac{\\|e_5\\|^2}{\\sqrt{N (\\|e_5\\|^2 + 0.01 \\|e_3\\|^2)}},
+    \\qquad e_p = \\frac{\\sum_j E_{p,j} k_j}{\\mathrm{atol} + \\mathrm{rtol}\\max(|y|, |y_{new}|)},
+
+the coefficients :math:`F` of the 7th-order interpolant (after the same three extra
+evaluations of the vector field) and its evaluation at many times at once,
+
+.. math::
+
+    y(t_{old} + \\theta h) = y_{old} + \\theta (F_0 + (1-\\theta)(F_1 + \\theta (F_2 + \\dots))).
+
+The accepted steps are scipy's: the same step-size rule (safety 0.9, factors in [0.2, 10],
+exponent -1/8), the same evaluations in the same order, so ``nfev`` and the step sequence
+are scipy's; states agree to rounding (the sums are taken in another order than BLAS's).
+Only real (float64), non-vectorised problems take the compiled path; anything else is handed
+to scipy's own implementation unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from scipy.integrate import DOP853
+from scipy.integrate._ivp.rk import MAX_FACTOR, MIN_FACTOR, SAFETY, Dop853DenseOutput
+
+from .._kernels_numba import _njit
+
+__all__ = ["LeanDOP853", "LeanDop853DenseOutput"]
+
+
+@_njit
+def _add_scaled(dy, h, y):  # pragma: no cover - compiled
+    """dy <- dy h + y in place (scipy's ``y + dy * h``, the same two roundings)."""
+    for i in range(y.shape[0]):
+        dy[i] = dy[i] * h + y[i]
+
+
+@_njit
+def _scaled_errors(e5, e3, y, y_new, rtol, atol):  # pragma: no cover - compiled
+    """e5 and e3 divided in place by the step's scale atol + rtol max(|y|, |y_new|)."""
+    for i in range(y.shape[0]):
+        ay = abs(y[i])
+        an = abs(y_new[i])
+        big = ay if ay > an else an
+        if ay != ay:  # NaN propagates, as np.maximum does
+            big = ay
+        scale = atol[i] + big * rtol
+        e5[i] /= scale
+        e3[i] /= scale
+
+
+@_njit
+def _dense_coefficients(F, DK, h, y_old, y, f_old, f):  # pragma: no cover - compiled
+    """The interpolant's coefficients F (rows: powers) in place; DK = D @ K (4, n)."""
+    for i in range(y.shape[0]):
+        dy = y[i] - y_old[i]
+        F[0, i] = dy
+        F[1, i] = h * f_old[i] - dy
+        F[2, i] = 2 * dy - h * (f[i] + f_old[i])
+        for r in range(DK.shape[0]):
+            F[3 + r, i] = h * DK[r, i]
+
+
+@_njit
+def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
+    """The interpolant at the times ts, as an (n, len(ts)) array (scipy's nested form)."""
+    n = y_old.shape[0]
+    p = F.shape[0]
+    out = np.empty((n, ts.shape[0]))
+    for k in range(ts.shape[0]):
+        x = (ts[k] - t_old) / h
+        for i in range(n):
+            acc = 0.0
+            for r in range(p):
+                acc += F[p - 1 - r, i]
+                if r % 2 == 0:
+                    acc *= x
+                else:
+                    acc *= 1 - x
+            out[i, k] = acc + y_old[i]
+    return out
+
+
+class LeanDop853DenseOutput(Dop853DenseOutput):
+    """scipy's DOP853 interpolant over one step, evaluated by one compiled call.
+
+    ``sol(t)`` for a scalar t gives the state (n,), for times (k,) the states (n, k), as
+    scipy's; the values are those of :class:`scipy.integrate._ivp.rk.Dop853DenseOutput`.
+    """
+
+    def _call_impl(self, t: np.ndarray) -> np.ndarray:
+        if t.ndim == 0:
+            ts = np.array([float(t)])
+            return _dense_values(self.F, self.y_old, float(self.t_old), float(self.h), ts)[:, 0]
+        ts = np.ascontiguousarray(t, dtype=float)
+        return _dense_values(self.F, self.y_old, float(self.t_old), float(self.h), ts)
+
+
+class LeanDOP853(DOP853):
+    """``scipy.integrate.DOP853`` with the NumPy work around its stages trimmed.
+
+    Same constructor, attributes and results as the parent, bit for bit (identical ``nfev``,
+    accepted and rejected steps, states and dense output); see the module docstring for the
+    equations and for what is done differently. Complex or vectorised problems run the
+    parent's code.
+    """
+
+    t: float
+    y: np.ndarray
+    h_abs: float
+
+    def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **kw: Any) -> None:
+        super().__init__(fun, t0, y0, t_bound, **kw)
+        self._raw_fun = fun
+        self._lean = self.y.dtype == np.float64 and not self.vectorized
+        n_st = self.n_stages
+        K = self.K_extended
+        # the operands of scipy's own products, made once: K[:s].T and the rows a[:s]
+        self._kt = [K[:s].T for s in range(K.shape[0] + 1)]
+        self._rows = [np.array(self.A[s, :s], dtype=float) for s in range(n_st)]
+        self._c = [float(c) for c in self.C]
+        self._extra = [
+            (np.array(a[:s], dtype=float), float(c))
+            for s, (a, c) in enumerate(zip(self.A_EXTRA, self.C_EXTRA, strict=True), n_st + 1)
+        ]
+        atol = np.asarray(self.atol, dtype=float)
+        self._atol = np.full(self.n, float(atol)) if atol.ndim == 0 else atol.copy()
+        self._rtol = float(self.rtol)
+
+    def _eval(self, t: float, y: np.ndarray) -> np.ndarray:
+        """f(t, y) as the float64 array scipy's wrapper would make of it (one count)."""
+        self.nfev += 1
+        f = self._raw_fun(t, y)
+        if type(f) is not np.ndarray or f.dtype != np.float64:
+            f = np.asarray(f, dtype=float)
+        return f
+
+    def _rk_step(self, t: float, y: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+        """The stages of one step into K (last row f(t + h, y_new)); returns (y_new, f_new).
+
+        Stage s is ``y + np.dot(K[:s].T, a[:s]) * h``, scipy's product and operations; the
+        stage values go straight into K (the same conversion as scipy's ``np.asarray``).
+        """
+        K, kt, rows, c, fun = self.K, self._kt, self._rows, self._c, self._raw_fun
+        K[0] = self.f
+        self.nfev += self.n_stages - 1
+        for s in range(1, self.n_stages):
+            dy = np.dot(kt[s], rows[s])
+            _add_scaled(dy, h, y)
+            K[s] = fun(t + c[s] * h, dy)
+        y_new = np.dot(kt[self.n_stages], self.B)
+        _add_scaled(y_new, h, y)
+        f_new = self._eval(t + h, y_new)
+        K[self.n_stages] = f_new
+        return y_new, f_new
+
+    def _error(self, h: float, y: np.ndarray, y_new: np.ndarray) -> float:
+        """DOP853's error norm of the step, as scipy's ``_estimate_error_norm``."""
+        kt = self._kt[self.n_stages + 1]
+        e5, e3 = np.dot(kt, self.E5), np.dot(kt, self.E3)
+        _scaled_errors(e5, e3, y, y_new, self._rtol, self._atol)
+        n5 = math.sqrt(e5.dot(e5)) ** 2  # np.linalg.norm(e5) ** 2
+        n3 = math.sqrt(e3.dot(e3)) ** 2
+        if n5 == 0 and n3 == 0:
+            return 0.0
+        return abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * self.n)
+
+    def _step_impl(self) -> tuple[bool, str | None]:
+        if not self._lean:
+            return super()._step_impl()
+        t, y = self.t, self.y
+        direction, t_bound, max_step = self.direction, self.t_bound, self.max_step
+        min_step = 10 * abs(math.nextafter(t, direction * math.inf) - t)
+        h_abs = self.h_abs
+        if h_abs > max_step:
+            h_abs = max_step
+        elif h_abs < min_step:
+            h_abs = min_step
+        rejected = False
+        exponent = self.error_exponent
+        while True:
+            if h_abs < min_step:
+                return False, self.TOO_SMALL_STEP
+            t_new = t + h_abs * direction
+            if direction * (t_new - t_bound) > 0:
+                t_new = t_bound
+            h = t_new - t
+            h_abs = abs(h)
+            y_new, f_new = self._rk_step(t, y, h)
+            err = self._error(h, y, y_new)
+            if err < 1:
+                factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err**exponent)
+                h_abs *= min(1, factor) if rejected else factor
+                break
+            h_abs *= max(MIN_FACTOR, SAFETY * err**exponent)
+            rejected = True
+        self.h_previous = h
+        self.y_old = y
+        self.t = t_new
+        self.y = y_new
+        self.h_abs = h_abs
+        self.f = f_new
+        return True, None
+
+    def _dense_output_impl(self) -> Dop853DenseOutput:
+        if not self._lean:
+            return super()._dense_output_impl()
+        K, h, t_old, y_old, kt = self.K_extended, self.h_previous, self.t_old, self.y_old, self._kt
+        for s, (a, c) in enumerate(self._extra, start=self.n_stages + 1):
+            dy = np.dot(kt[s], a)
+            _add_scaled(dy, h, y_old)
+            K[s] = self._eval(t_old + c * h, dy)
+        F = np.empty((self.D.shape[0] + 3, self.n))
+        _dense_coefficients(F, np.dot(self.D, K), h, y_old, self.y, K[0], self.f)
+        return LeanDop853DenseOutput(t_old, self.t, y_old, F)
