@@ -13,6 +13,7 @@ LQR baseline, and the two stop events).
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 import pytest
@@ -158,6 +159,12 @@ def test_solver_class_picks_the_lean_class_for_dop853_only(monkeypatch):
     assert continuous.solver_class("DOP853") is LeanDOP853
     assert continuous.solver_class("RK45") is si.RK45
     monkeypatch.setattr(continuous, "_LEAN_DOP853", False)
+    assert continuous.solver_class("DOP853") is si.DOP853
+
+
+def test_scipys_class_serves_where_the_lean_module_cannot_be_imported(monkeypatch):
+    """Without a working Numba (the import of the module fails) DOP853 is scipy's class."""
+    monkeypatch.setitem(sys.modules, "pidpbc_pin.simulation.dop853", None)
     assert continuous.solver_class("DOP853") is si.DOP853
 
 

@@ -1,36 +1,46 @@
-"""A lean ``scipy.integrate.DOP853``: the same method and step-size control, compiled hot parts.
+"""A lean ``scipy.integrate.DOP853``: scipy's method, steps and numbers, less overhead a stage.
 
 :class:`LeanDOP853` subclasses :class:`scipy.integrate.DOP853` and takes every number of the
 method from it: the Butcher tableau (``A``, ``B``, ``C``), the embedded error estimators
-(``E5``, ``E3``), the three extra stages of the dense output (``A_EXTRA``, ``C_EXTRA``) and its
-polynomial coefficients (``D``). What it replaces is only the per-step NumPy work around the
-vector field, which at the sizes of a robot (a state of a few to a few tens of entries) costs
-several times the arithmetic: each Runge-Kutta stage
+(``E5``, ``E3``), the three extra stages of the dense output (``A_EXTRA``, ``C_EXTRA``) and the
+interpolant's coefficients (``D``); the step-size rule is scipy's (safety 0.9, factors in
+[0.2, 10], exponent -1/8). What it trims is the NumPy work around the vector field, which at
+the sizes of a robot (a state of a few to a few tens of entries) costs several times the
+arithmetic. Each Runge-Kutta stage
 
 .. math::
 
     Y_s = y + h \\sum_{j<s} a_{sj} k_j, \\qquad k_s = f(t + c_s h, Y_s),
 
-is one compiled call instead of five small array operations, and so are the error norm of
-Hairer's DOP853 (Hairer, Norsett, Wanner, *Solving ODEs I*, Sec. II.10),
+is scipy's own product ``np.dot(K[:s].T, a[:s])`` on operands made once, then one compiled
+call for the scaling and the sum; the error norm of DOP853 (Hairer, Norsett, Wanner,
+*Solving ODEs I*, Sec. II.10),
 
 .. math::
 
     \\mathrm{err} = |h| \\frac{\\|e_5\\|^2}{\\sqrt{N (\\|e_5\\|^2 + 0.01 \\|e_3\\|^2)}},
-    \\qquad e_p = \\frac{\\sum_j E_{p,j} k_j}{\\mathrm{atol} + \\mathrm{rtol}\\max(|y|, |y_{new}|)},
+    \\qquad e_p = \\frac{\\sum_j E_{p,j} k_j}{\\mathrm{atol}
+    + \\mathrm{rtol}\\max(|y|, |y_{new}|)},
 
-the coefficients :math:`F` of the 7th-order interpolant (after the same three extra
-evaluations of the vector field) and its evaluation at many times at once,
+is the two products ``np.dot(K.T, E5)``, ``np.dot(K.T, E3)``, one compiled call for the scale
+and the divisions, and the two dot products of ``np.linalg.norm``; the coefficients
+:math:`F` of the 7th-order interpolant (after the same three extra evaluations of the
+vector field) are ``np.dot(D, K)`` and one compiled call, and the interpolant
 
 .. math::
 
-    y(t_{old} + \\theta h) = y_{old} + \\theta (F_0 + (1-\\theta)(F_1 + \\theta (F_2 + \\dots))).
+    y(t_{old} + \\theta h) = y_{old} + \\theta (F_0 + (1-\\theta)(F_1 + \\theta (F_2
+    + (1-\\theta)(F_3 + \\dots)))), \\qquad \\theta = (t - t_{old}) / h,
 
-The accepted steps are scipy's: the same step-size rule (safety 0.9, factors in [0.2, 10],
-exponent -1/8), the same evaluations in the same order, so ``nfev`` and the step sequence
-are scipy's; states agree to rounding (the sums are taken in another order than BLAS's).
-Only real (float64), non-vectorised problems take the compiled path; anything else is handed
-to scipy's own implementation unchanged.
+is evaluated at all the times of a step in one compiled call.
+
+Why the sums stay in NumPy's products: the error estimate is a difference of nearly equal
+stage sums (at rtol = 1e-9 its terms are about 1e9 times the result), so a sum taken in
+another order than BLAS's changes it by about 1e-7 relative, and with it every later step
+size and state. The element-wise work is compiled with the same operations in the same
+order (IEEE arithmetic, no fused multiply-add), so steps, ``nfev``, states and dense output
+are scipy's bit for bit. Only real (float64), non-vectorised problems take this path;
+anything else runs scipy's own code.
 """
 
 from __future__ import annotations
