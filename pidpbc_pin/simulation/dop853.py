@@ -147,7 +147,8 @@ class LeanDOP853(DOP853):
         # the operands of scipy's own products, made once: K[:s].T and the rows a[:s]
         self._kt = [K[:s].T for s in range(K.shape[0] + 1)]
         self._rows = [np.array(self.A[s, :s], dtype=float) for s in range(n_st)]
-        self._c = [float(c) for c in self.C]
+        c = [float(c) for c in self.C]
+        self._stages = [(s, self._kt[s], self._rows[s], c[s]) for s in range(1, n_st)]
         self._extra = [
             (np.array(a[:s], dtype=float), float(c))
             for s, (a, c) in enumerate(zip(self.A_EXTRA, self.C_EXTRA, strict=True), n_st + 1)
@@ -170,14 +171,14 @@ class LeanDOP853(DOP853):
         Stage s is ``y + np.dot(K[:s].T, a[:s]) * h``, scipy's product and operations; the
         stage values go straight into K (the same conversion as scipy's ``np.asarray``).
         """
-        K, kt, rows, c, fun = self.K, self._kt, self._rows, self._c, self._raw_fun
+        K, fun = self.K, self._raw_fun
         K[0] = self.f
         self.nfev += self.n_stages - 1
-        for s in range(1, self.n_stages):
-            dy = np.dot(kt[s], rows[s])
+        for s, kt, a, c in self._stages:
+            dy = kt.dot(a)
             _add_scaled(dy, h, y)
-            K[s] = fun(t + c[s] * h, dy)
-        y_new = np.dot(kt[self.n_stages], self.B)
+            K[s] = fun(t + c * h, dy)
+        y_new = self._kt[self.n_stages].dot(self.B)
         _add_scaled(y_new, h, y)
         f_new = self._eval(t + h, y_new)
         K[self.n_stages] = f_new
@@ -186,7 +187,7 @@ class LeanDOP853(DOP853):
     def _error(self, h: float, y: np.ndarray, y_new: np.ndarray) -> float:
         """DOP853's error norm of the step, as scipy's ``_estimate_error_norm``."""
         kt = self._kt[self.n_stages + 1]
-        e5, e3 = np.dot(kt, self.E5), np.dot(kt, self.E3)
+        e5, e3 = kt.dot(self.E5), kt.dot(self.E3)
         _scaled_errors(e5, e3, y, y_new, self._rtol, self._atol)
         n5 = math.sqrt(e5.dot(e5)) ** 2  # np.linalg.norm(e5) ** 2
         n3 = math.sqrt(e3.dot(e3)) ** 2
@@ -236,9 +237,9 @@ class LeanDOP853(DOP853):
             return super()._dense_output_impl()
         K, h, t_old, y_old, kt = self.K_extended, self.h_previous, self.t_old, self.y_old, self._kt
         for s, (a, c) in enumerate(self._extra, start=self.n_stages + 1):
-            dy = np.dot(kt[s], a)
+            dy = kt[s].dot(a)
             _add_scaled(dy, h, y_old)
             K[s] = self._eval(t_old + c * h, dy)
         F = np.empty((self.D.shape[0] + 3, self.n))
-        _dense_coefficients(F, np.dot(self.D, K), h, y_old, self.y, K[0], self.f)
+        _dense_coefficients(F, self.D.dot(K), h, y_old, self.y, K[0], self.f)
         return LeanDop853DenseOutput(t_old, self.t, y_old, F)
