@@ -55,7 +55,13 @@ def _walk(cls, fun, t0, y0, t1, **kw):
     return s, np.array(ts), np.array(ys), np.hstack(dense)
 
 
+def _scalar_decay(t, y):
+    """One state, the value returned as a Python float (scipy makes a 0-d array of it)."""
+    return -0.5 * y[0] + math.sin(3.0 * t)
+
+
 ODE_CASES = {
+    "scalar_return": (_scalar_decay, 0.0, [1.0], 8.0, {"rtol": 1e-10, "atol": 1e-12}),
     "pendulum": (_forced_pendulum, 0.0, [1.0, 0.0, 0.5], 20.0, {"rtol": 1e-9, "atol": 1e-11}),
     "pendulum_backward": (_forced_pendulum, 5.0, [0.3, 1.0, 0.1], -5.0, {"rtol": 1e-7}),
     "van_der_pol_vector_atol": (

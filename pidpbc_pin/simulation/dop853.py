@@ -12,9 +12,9 @@ arithmetic. Each Runge-Kutta stage
 
     Y_s = y + h \\sum_{j<s} a_{sj} k_j, \\qquad k_s = f(t + c_s h, Y_s),
 
-is scipy's own product ``np.dot(K[:s].T, a[:s])`` on operands made once, then one compiled
-call for the scaling and the sum; the error norm of DOP853 (Hairer, Norsett, Wanner,
-*Solving ODEs I*, Sec. II.10),
+is scipy's own product ``np.dot(K[:s].T, a[:s])`` (called as ``ndarray.dot``, the same
+routine) on operands made once, then one compiled call for the scaling and the sum; the
+error norm of DOP853 (Hairer, Norsett, Wanner, *Solving ODEs I*, Ch. II; scipy's form),
 
 .. math::
 
@@ -158,11 +158,12 @@ class LeanDOP853(DOP853):
         self._rtol = float(self.rtol)
 
     def _eval(self, t: float, y: np.ndarray) -> np.ndarray:
-        """f(t, y) as the float64 array scipy's wrapper would make of it (one count)."""
+        """f(t, y) as a float64 array of y's shape (one count): scipy's ``np.asarray``, and
+        the shape a row of K gives it (a list, or a scalar where n = 1, become (n,))."""
         self.nfev += 1
         f = self._raw_fun(t, y)
-        if type(f) is not np.ndarray or f.dtype != np.float64:
-            f = np.asarray(f, dtype=float)
+        if type(f) is not np.ndarray or f.dtype != np.float64 or f.shape != y.shape:
+            f = np.array(np.broadcast_to(np.asarray(f, dtype=float), y.shape))
         return f
 
     def _rk_step(self, t: float, y: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
