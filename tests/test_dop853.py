@@ -239,3 +239,25 @@ def test_engine_runs_are_scipys_bit_for_bit(case, incline, monkeypatch):
     for name in ("t", "q", "v", "z1", "tau"):
         np.testing.assert_array_equal(getattr(lean, name), getattr(ref, name), err_msg=case)
     assert lean.t[-1] == ref.t[-1], case
+
+
+def test_solve_ivp_with_the_lean_class_is_solve_ivp_with_scipys():
+    """Through scipy's own driver (positional max_step, an event located on the dense
+    output, the continuous solution): the same result object, number for number."""
+
+    def crossing(t, y):
+        return y[0] - 0.2
+
+    kw = {"rtol": 1e-9, "atol": 1e-11, "events": crossing, "dense_output": True}
+    ref = si.solve_ivp(_forced_pendulum, (0.0, 15.0), [1.0, 0.0, 0.5], method="DOP853", **kw)
+    lean = si.solve_ivp(_forced_pendulum, (0.0, 15.0), [1.0, 0.0, 0.5], method=LeanDOP853, **kw)
+    assert lean.nfev == ref.nfev and lean.status == ref.status == 0
+    np.testing.assert_array_equal(lean.t, ref.t)
+    np.testing.assert_array_equal(lean.y, ref.y)
+    assert len(ref.t_events[0]) >= 3
+    np.testing.assert_array_equal(lean.t_events[0], ref.t_events[0])
+    tt = np.linspace(0.0, 15.0, 777)
+    np.testing.assert_array_equal(lean.sol(tt), ref.sol(tt))
+    s = LeanDOP853(_forced_pendulum, 0.0, np.ones(3), 1.0, 0.01)  # max_step, positionally
+    s.step()
+    assert s.t == 0.01

@@ -138,8 +138,8 @@ class LeanDOP853(DOP853):
     y: np.ndarray
     h_abs: float
 
-    def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, **kw: Any) -> None:
-        super().__init__(fun, t0, y0, t_bound, **kw)
+    def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, *args: Any, **kw: Any) -> None:
+        super().__init__(fun, t0, y0, t_bound, *args, **kw)
         self._raw_fun = fun
         self._lean = self.y.dtype == np.float64 and not self.vectorized
         n_st = self.n_stages
