@@ -50,7 +50,7 @@ fails (up to the tolerance), one that holds on every sample may still fail elsew
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from . import validation
 from .errors import ConfigurationError, NotInClassError, PidPbcError, URDFError
 from .reports import AssumptionResult, CheckReport, domain_text
 from .robot import Robot
+
+if TYPE_CHECKING:
+    from .protocols import ArrayLike, DomainLike, FloatArray, IntArray
 
 __all__ = [
     "BISECTION_STEPS",
@@ -176,7 +179,7 @@ class AssumptionReport(CheckReport):
             f"L = {self.length_scale:.3g} m; energy scale E0 = {self.energy_scale:.3g} J)."
         ]
 
-    def _extra_dict(self) -> dict[str, Any]:
+    def _extra_dict(self) -> dict[str, object]:
         return {
             "s": int(self.s),
             "m": int(self.m),
@@ -219,11 +222,11 @@ def energy_scale(robot: Robot, length: float | None = None) -> float:
     return mass * float(np.linalg.norm(robot.gravity)) * length
 
 
-def _coordinate_scales(robot: Robot, length: float) -> np.ndarray:
+def _coordinate_scales(robot: Robot, length: float) -> FloatArray:
     return np.array([length if k == "prismatic" else 1.0 for k in robot.joint_kinds])
 
 
-def _unlimited(robot: Robot) -> np.ndarray:
+def _unlimited(robot: Robot) -> FloatArray:
     """Mask of the coordinates whose joint has no finite position limits (continuous
     joints and revolute/prismatic joints without usable URDF limits)."""
     return ~np.isfinite(robot.position_limits()[0])
@@ -234,27 +237,27 @@ def _unlimited(robot: Robot) -> np.ndarray:
 class _Metrics:
     """Per-sample quantities, each an array over the samples."""
 
-    r2: np.ndarray  # A2 residual per sample
-    k2: np.ndarray  # index (in q) of the worst actuated coordinate
-    r3: np.ndarray
-    k3: np.ndarray
-    r4: np.ndarray  # cross Hessian residual
-    slope: np.ndarray  # (N, n): |g~_i(q_u, 0)| / (|g~| + E0), unactuated entries only
-    r6: np.ndarray
-    i6: np.ndarray  # worst row (actuated index 0..m-1)
-    r8: np.ndarray
-    sv_min: np.ndarray  # extreme singular values of m~_au [kg m^2] (NaN when s > m)
-    sv_max: np.ndarray
-    det_sign: np.ndarray  # sign of det m~_au when s == m, else 0
-    lam_min: np.ndarray  # extreme eigenvalues of H~_uu(q_u, 0) [J]
-    lam_max: np.ndarray
+    r2: FloatArray  # A2 residual per sample
+    k2: IntArray  # index (in q) of the worst actuated coordinate
+    r3: FloatArray
+    k3: IntArray
+    r4: FloatArray  # cross Hessian residual
+    slope: FloatArray  # (N, n): |g~_i(q_u, 0)| / (|g~| + E0), unactuated entries only
+    r6: FloatArray
+    i6: IntArray  # worst row (actuated index 0..m-1)
+    r8: FloatArray
+    sv_min: FloatArray  # extreme singular values of m~_au [kg m^2] (NaN when s > m)
+    sv_max: FloatArray
+    det_sign: FloatArray  # sign of det m~_au when s == m, else 0
+    lam_min: FloatArray  # extreme eigenvalues of H~_uu(q_u, 0) [J]
+    lam_max: FloatArray
 
 
-def _fro(x: np.ndarray, axes: tuple[int, int]) -> np.ndarray:
+def _fro(x: FloatArray, axes: tuple[int, int]) -> FloatArray:
     return np.sqrt(np.sum(x * x, axis=axes))
 
 
-def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+def _ratio(num: FloatArray, den: FloatArray) -> FloatArray:
     """num / den with 0 / 0 := 0 (a zero quantity relative to a zero scale)."""
     out = np.zeros(np.broadcast(num, den).shape)
     np.divide(num, den, out=out, where=den > 0.0)
@@ -262,7 +265,7 @@ def _ratio(num: np.ndarray, den: np.ndarray) -> np.ndarray:
 
 
 def _sample(
-    robot: Robot, Q: np.ndarray, ell: np.ndarray
+    robot: Robot, Q: FloatArray, ell: FloatArray
 ) -> tuple[
     np.ndarray,
     np.ndarray,
@@ -279,8 +282,8 @@ def _sample(
     else None), the Hessians of V at q, (q_u, 0) and (0, q_a), grad V at (q_u, 0)."""
     B, n = Q.shape
     s, m = robot.s, robot.m
-    D_au: np.ndarray | None = None
-    D_aau: np.ndarray | None = None
+    D_au: FloatArray | None = None
+    D_aau: FloatArray | None = None
     L2 = ell[:, None] * ell[None, :]
     W = L2 * L2  # weights of the squared entries of dM/dq_k in |Lambda dM/dq_k Lambda|_F^2
     Waa = W[s:, s:]
@@ -342,7 +345,7 @@ def _sample(
     return M, sq_M, sq_maa, D_au, D_aau, H, Hu0, Ha0, gu0
 
 
-def _evaluate(robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float) -> _Metrics:
+def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metrics:
     """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n) and reduce them."""
     B, n = Q.shape
     s, m = robot.s, robot.m
@@ -398,12 +401,12 @@ def _evaluate(robot: Robot, Q: np.ndarray, ell: np.ndarray, e0: float) -> _Metri
         r6 = np.zeros(B)
     # A9: rank of m~_au and definiteness of the Hessian of V_u.
     if s <= m:
-        sv = np.linalg.svd(mau, compute_uv=False)  # (B, s), descending
+        sv = cast("FloatArray", np.linalg.svd(mau, compute_uv=False))  # (B, s), descending
         sv_min, sv_max = sv[:, -1], sv[:, 0]
     else:
         sv_min = sv_max = np.full(B, np.nan)
     det_sign = np.linalg.slogdet(mau)[0] if s == m else np.zeros(B)
-    lam = np.linalg.eigvalsh(Hu0s)
+    lam = cast("FloatArray", np.linalg.eigvalsh(Hu0s))
     return _Metrics(
         r2, k2, r3, k3, r4, slope, r6, i6, r8, sv_min, sv_max, det_sign, lam[:, 0], lam[:, -1]
     )
@@ -419,7 +422,7 @@ def check_assumptions(
     robot: Robot,
     samples: int = 256,
     seed: int | None = 0,
-    domain: Any = None,
+    domain: DomainLike = None,
     tolerance: float | None = None,
 ) -> AssumptionReport:
     """Test assumptions A1-A4, A6, A8 and A9 of Romero et al. 2018 on sampled configurations.
@@ -563,7 +566,7 @@ def check_assumptions(
     )
 
 
-def _frozen(q: np.ndarray) -> np.ndarray:
+def _frozen(q: ArrayLike) -> FloatArray:
     q = np.array(q, dtype=float)
     q.setflags(write=False)
     return q
@@ -574,7 +577,7 @@ def _result(
     holds: bool,
     residual: float,
     tol: float,
-    worst: Any,
+    worst: ArrayLike | None,
     message: str,
     sense: str = "<=",
     structural: bool = False,
@@ -611,7 +614,7 @@ def _unit(robot: Robot, i: int, L: float) -> str:
 
 
 def _a2(
-    robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float, tol: float = TOL_EXACT
+    robot: Robot, met: _Metrics, Q: FloatArray, N: int, L: float, tol: float = TOL_EXACT
 ) -> AssumptionResult:
     b = int(np.argmax(met.r2))
     r = float(met.r2[b])
@@ -628,7 +631,7 @@ def _a2(
 
 
 def _a3(
-    robot: Robot, met: _Metrics, Q: np.ndarray, N: int, L: float, tol: float = TOL_EXACT
+    robot: Robot, met: _Metrics, Q: FloatArray, N: int, L: float, tol: float = TOL_EXACT
 ) -> AssumptionResult:
     b = int(np.argmax(met.r3))
     r = float(met.r3[b])
@@ -647,11 +650,11 @@ def _a3(
 def _a4(
     robot: Robot,
     met: _Metrics,
-    Q: np.ndarray,
+    Q: FloatArray,
     names: tuple[str, ...],
     s: int,
     N: int,
-    ell: np.ndarray,
+    ell: FloatArray,
     e0: float,
     tol: float = TOL_EXACT,
 ) -> AssumptionResult:
@@ -709,7 +712,7 @@ def _a4(
 
 
 def _a6(
-    met: _Metrics, Q: np.ndarray, names: tuple[str, ...], s: int, N: int, tol: float = TOL_EXACT
+    met: _Metrics, Q: FloatArray, names: tuple[str, ...], s: int, N: int, tol: float = TOL_EXACT
 ) -> AssumptionResult:
     if s == 1:
         return _result(
@@ -738,7 +741,7 @@ def _a6(
     return _result("A6", r <= tol, r, tol, Q[b], msg)
 
 
-def _a8(met: _Metrics, Q: np.ndarray, s: int, N: int, tol: float = TOL_EXACT) -> AssumptionResult:
+def _a8(met: _Metrics, Q: FloatArray, s: int, N: int, tol: float = TOL_EXACT) -> AssumptionResult:
     b = int(np.argmax(met.r8))
     r = float(met.r8[b])
     worst = Q[b].copy()
@@ -750,7 +753,7 @@ def _a8(met: _Metrics, Q: np.ndarray, s: int, N: int, tol: float = TOL_EXACT) ->
     return _result("A8", r <= tol, r, tol, worst, msg)
 
 
-def _scaled_mau(robot: Robot, q: np.ndarray, ell: np.ndarray) -> np.ndarray:
+def _scaled_mau(robot: Robot, q: FloatArray, ell: FloatArray) -> FloatArray:
     s = robot.s
     M = robot.mass_matrix(q)
     return M[s:, :s] * (ell[s:, None] * ell[None, :s])
@@ -758,11 +761,11 @@ def _scaled_mau(robot: Robot, q: np.ndarray, ell: np.ndarray) -> np.ndarray:
 
 def _locate_rank_drop(
     robot: Robot,
-    qa: np.ndarray,
-    qb: np.ndarray,
-    ell: np.ndarray,
+    qa: FloatArray,
+    qb: FloatArray,
+    ell: FloatArray,
     steps: int = BISECTION_STEPS,
-) -> np.ndarray:
+) -> FloatArray:
     """Bisect det m~_au along the segment [qa, qb], whose end points have opposite signs."""
     sa = np.sign(np.linalg.det(_scaled_mau(robot, qa, ell)))
     ta, tb = 0.0, 1.0
@@ -780,7 +783,7 @@ def _locate_rank_drop(
 
 
 def _a9(
-    robot: Robot, met: _Metrics, Q: np.ndarray, N: int, ell: np.ndarray, e0: float
+    robot: Robot, met: _Metrics, Q: FloatArray, N: int, ell: FloatArray, e0: float
 ) -> AssumptionResult:
     s, m = robot.s, robot.m
     # Injectivity margin of grad V_u from the Hessian of V_u at (q_u, 0).

@@ -20,12 +20,27 @@ True
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections.abc import Mapping
+from typing import Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ArrayLike", "RobotLike", "TrajectoryLike"]
+__all__ = ["ArrayLike", "DomainLike", "FloatArray", "IntArray", "RobotLike", "TrajectoryLike"]
+
+#: A NumPy float64 array: what every function of the library returns (and what the hot
+#: paths take unchecked). User inputs that are converted are :data:`ArrayLike`.
+FloatArray: TypeAlias = NDArray[np.float64]
+
+#: A NumPy array of indices (``numpy.intp``), e.g. :attr:`Robot.velocity_index
+#: <pidpbc_pin.Robot.velocity_index>`.
+IntArray: TypeAlias = NDArray[np.intp]
+
+#: A sampling domain as the checks accept it (:func:`pidpbc_pin.validation.domain`):
+#: ``None`` (the robot's :meth:`~pidpbc_pin.Robot.default_domain`), a box
+#: ``(lower, upper)`` of two arrays (n,) in the order q = (q_u, q_a), or a mapping
+#: ``{joint: (lower, upper)}`` overriding the default box for some joints [rad] or [m].
+DomainLike: TypeAlias = "Mapping[str, ArrayLike] | ArrayLike | None"
 
 
 @runtime_checkable
@@ -82,7 +97,7 @@ class TrajectoryLike(Protocol):
     """
 
     @property
-    def t(self) -> np.ndarray: ...
+    def t(self) -> FloatArray: ...
 
     @property
-    def q(self) -> np.ndarray: ...
+    def q(self) -> FloatArray: ...

@@ -37,7 +37,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 import pinocchio as pin
@@ -45,6 +45,11 @@ import pinocchio as pin
 from . import _urdf, validation
 from ._urdf import INERTIA_RTOL
 from .errors import ActuationError, ConfigurationError, MeshNotFoundWarning, URDFError
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .protocols import FloatArray, IntArray
 
 __all__ = [
     "COUPLING_EPSABS",
@@ -60,6 +65,7 @@ __all__ = [
     "Robot",
     "SCALE_FLOOR",
     "Spring",
+    "SpringSpec",
     "joint_ids",
     "symmetrize_upper",
 ]
@@ -99,7 +105,7 @@ GRADIENT_SCALE_FLOOR = 1e-12
 SCALE_FLOOR = 1e-300
 
 
-def symmetrize_upper(upper: np.ndarray) -> np.ndarray:
+def symmetrize_upper(upper: ArrayLike) -> FloatArray:
     """The symmetric matrix whose upper triangle ``upper`` holds (the last two axes).
 
     ``pin.crba`` and ``pin.computeMinverse`` fill only the upper triangle of M and
@@ -129,16 +135,16 @@ class DynamicTerms:
         s: number of unactuated coordinates (the split of the blocks).
     """
 
-    M: np.ndarray
-    C: np.ndarray
-    grad_V: np.ndarray
+    M: FloatArray
+    C: FloatArray
+    grad_V: FloatArray
     s: int
 
     @property
-    def coupling(self) -> np.ndarray:
+    def coupling(self) -> FloatArray:
         """:math:`m_{aa}^{-1} m_{au}`, (m, s) (eq. (5) [outlag])."""
         s = self.s
-        return np.linalg.solve(self.M[s:, s:], self.M[s:, :s])
+        return cast("FloatArray", np.linalg.solve(self.M[s:, s:], self.M[s:, :s]))
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,11 @@ class Spring:
     rest: float = 0.0
 
 
+#: What ``springs={joint: spec}`` accepts for one joint: a stiffness k [N/m or N m/rad], a
+#: pair (k, rest) (or (k,)) or a :class:`Spring`.
+SpringSpec: TypeAlias = "float | Sequence[float] | FloatArray | Spring"
+
+
 @functools.cache
 def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     # computed on first use: numpy.polynomial costs tens of ms to import
@@ -161,7 +172,7 @@ def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
 
 
-def _check_actuated_names(actuated: Any) -> list[str]:
+def _check_actuated_names(actuated: object) -> list[str]:
     """``actuated`` as a list of joint names: one name or a sequence of names."""
     if isinstance(actuated, str):
         return [actuated]
@@ -179,7 +190,7 @@ def _check_actuated_names(actuated: Any) -> list[str]:
     return names
 
 
-def _check_gravity(gravity: Any) -> np.ndarray:
+def _check_gravity(gravity: object) -> FloatArray:
     try:
         g = np.asarray(gravity, dtype=float).reshape(-1)
     except (TypeError, ValueError, OverflowError):
@@ -191,20 +202,22 @@ def _check_gravity(gravity: Any) -> np.ndarray:
     return g
 
 
-def _check_spring(jname: str, spec: Any) -> Spring:
+def _check_spring(jname: str, spec: object) -> Spring:
     """A :class:`Spring` from k, (k,), (k, rest) or a Spring, each number real and finite."""
     if isinstance(spec, Spring):
-        parts: tuple[Any, ...] = (spec.stiffness, spec.rest)
+        parts: tuple[object, ...] = (spec.stiffness, spec.rest)
     elif isinstance(spec, (tuple, list, np.ndarray)):
         parts = tuple(spec)
     else:
         parts = (spec,)
-    ok = 1 <= len(parts) <= 2 and all(
-        isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+    numbers = [
+        x
         for x in parts
-    )
+        if isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
+    ]
+    ok = 1 <= len(parts) <= 2 and len(numbers) == len(parts)
     if ok:
-        sp = Spring(*(float(x) for x in parts))
+        sp = Spring(*(float(x) for x in numbers))
         ok = math.isfinite(sp.stiffness) and math.isfinite(sp.rest)
     if not ok:
         raise ConfigurationError(
@@ -237,7 +250,7 @@ _JOINT_KINDS: tuple[tuple[str, tuple[type, ...]], ...] = (
 )
 
 
-def _joint_kind(jm: Any) -> str | None:
+def _joint_kind(jm: pin.JointModel) -> str | None:
     """ "revolute", "continuous" or "prismatic" from the joint model's concrete type; None
     for any other type (helical, spherical, planar, free-flyer, composite...)."""
     concrete = jm.extract()
@@ -284,7 +297,7 @@ def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], li
     return joint_names, kinds
 
 
-def _check_models(model: Any, visual_model: Any) -> None:
+def _check_models(model: object, visual_model: object) -> None:
     if not isinstance(model, pin.Model):
         raise ConfigurationError(
             f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
@@ -296,7 +309,7 @@ def _check_models(model: Any, visual_model: Any) -> None:
         )
 
 
-def _optional_text(name: str, value: Any) -> str | None:
+def _optional_text(name: str, value: object) -> str | None:
     if value is None or isinstance(value, str):
         return value
     raise ConfigurationError(
@@ -304,7 +317,7 @@ def _optional_text(name: str, value: Any) -> str | None:
     )
 
 
-def _texts(name: str, value: Any, paths: bool = False) -> tuple[str, ...]:
+def _texts(name: str, value: object, paths: bool = False) -> tuple[str, ...]:
     """A sequence of strings (or paths, with ``paths``) as a tuple of str."""
     accepted = (str, os.PathLike) if paths else (str,)
     what = "paths" if paths else "strings"
@@ -356,7 +369,7 @@ class Robot:
         actuated: Sequence[str],
         *,
         gravity: Iterable[float] | None = None,
-        springs: Mapping[str, Any] | None = None,
+        springs: Mapping[str, SpringSpec] | None = None,
         urdf_xml: str | None = None,
         package_dirs: Sequence[str] = (),
         name: str | None = None,
@@ -434,7 +447,7 @@ class Robot:
         self.m = len(self.actuated_joints)
         self.s = self.n - self.m
 
-    def _set_springs(self, springs: Mapping[str, Any] | None) -> None:
+    def _set_springs(self, springs: Mapping[str, SpringSpec] | None) -> None:
         if springs is not None and not isinstance(springs, Mapping):
             raise ConfigurationError(
                 f"springs must be a mapping {{joint: k or (k, rest)}}, got "
@@ -467,7 +480,7 @@ class Robot:
         actuated: Sequence[str] | None = None,
         *,
         gravity: Iterable[float] | None = None,
-        springs: Mapping[str, Any] | None = None,
+        springs: Mapping[str, SpringSpec] | None = None,
         package_dirs: Sequence[str | os.PathLike[str]] = (),
         name: str | None = None,
     ) -> Robot:
@@ -552,7 +565,7 @@ class Robot:
         visual_model: pin.GeometryModel | None = None,
         *,
         gravity: Iterable[float] | None = None,
-        springs: Mapping[str, Any] | None = None,
+        springs: Mapping[str, SpringSpec] | None = None,
         name: str | None = None,
     ) -> Robot:
         """A robot from a ``pinocchio.Model`` (copied; the caller's model is not changed).
@@ -584,11 +597,11 @@ class Robot:
     @classmethod
     def from_robot_wrapper(
         cls,
-        wrapper: Any,
+        wrapper: object,
         actuated: Sequence[str],
         *,
         gravity: Iterable[float] | None = None,
-        springs: Mapping[str, Any] | None = None,
+        springs: Mapping[str, SpringSpec] | None = None,
         name: str | None = None,
     ) -> Robot:
         """A robot from a ``pinocchio.RobotWrapper`` (its model and visual model).
@@ -614,7 +627,7 @@ class Robot:
         actuated: Sequence[str] | None = None,
         *,
         gravity: Iterable[float] | None = None,
-        springs: Mapping[str, Any] | None = None,
+        springs: Mapping[str, SpringSpec] | None = None,
     ) -> Robot:
         """Load a model of the ``example-robot-data`` package by its loader name.
 
@@ -666,7 +679,7 @@ class Robot:
         return robot
 
     # ------------------------------------------------------------------ coordinates
-    def check_vector(self, x: Any, name: str = "q", size: int | None = None) -> np.ndarray:
+    def check_vector(self, x: object, name: str = "q", size: int | None = None) -> FloatArray:
         """``x`` as a finite float64 vector of ``size`` (default n) entries, or raise.
 
         The library's one vector check (:func:`pidpbc_pin.validation.state_vector`), with a
@@ -688,27 +701,27 @@ class Robot:
             return x
         return validation.state_vector(self, x, name, size)
 
-    def to_tangent(self, x: np.ndarray) -> np.ndarray:
+    def to_tangent(self, x: FloatArray) -> FloatArray:
         """A vector (n,) from the paper's order to Pinocchio's velocity order (no copy when
         the orders agree; no checks: a hot path of the simulation)."""
         return x if self._identity_order else x[self._inv_idx]
 
-    def from_tangent(self, x: np.ndarray) -> np.ndarray:
+    def from_tangent(self, x: FloatArray) -> FloatArray:
         """A vector (n,) from Pinocchio's velocity order to the paper's order (no checks)."""
         return x if self._identity_order else x[self._idx]
 
-    def permute_matrix(self, mat: np.ndarray) -> np.ndarray:
+    def permute_matrix(self, mat: FloatArray) -> FloatArray:
         """A matrix (n, n) from Pinocchio's velocity order to the paper's, rows and columns."""
         return mat if self._identity_order else mat[np.ix_(self._idx, self._idx)]
 
     @property
-    def velocity_index(self) -> np.ndarray:
+    def velocity_index(self) -> IntArray:
         """Pinocchio velocity index of each coordinate, (n,) read-only: entry i of q in the
         paper's order is entry ``velocity_index[i]`` of Pinocchio's tangent vector."""
         return self._idx
 
     @property
-    def tangent_index(self) -> np.ndarray | None:
+    def tangent_index(self) -> IntArray | None:
         """The inverse permutation of :attr:`velocity_index` (``x[tangent_index]`` is x in
         Pinocchio's order), or ``None`` when both orders are the same."""
         return None if self._identity_order else self._inv_idx
@@ -725,20 +738,20 @@ class Robot:
         return self._has_springs
 
     @property
-    def spring_stiffness(self) -> np.ndarray:
+    def spring_stiffness(self) -> FloatArray:
         """Stiffness k of each coordinate's spring, (n,) read-only [N/m] or [N m/rad]."""
         return self._k
 
     @property
-    def spring_rest(self) -> np.ndarray:
+    def spring_rest(self) -> FloatArray:
         """Rest position of each coordinate's spring, (n,) read-only [m] or [rad]."""
         return self._rest
 
-    def spring_force(self, q: np.ndarray) -> np.ndarray:
+    def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
         return self._k * (q - self._rest)
 
-    def configuration(self, q: Any) -> np.ndarray:
+    def configuration(self, q: ArrayLike) -> FloatArray:
         """Pinocchio configuration vector (size ``model.nq``) of minimal coordinates q.
 
         Implements :math:`q_{pin} = \\mathrm{integrate}(\\mathrm{neutral}, q)`, so a continuous
@@ -747,7 +760,7 @@ class Robot:
         q = self.check_vector(q)
         return self.configuration_unchecked(q)
 
-    def configuration_unchecked(self, q: np.ndarray) -> np.ndarray:
+    def configuration_unchecked(self, q: FloatArray) -> FloatArray:
         """:meth:`configuration` of a finite float64 vector (n,) (not checked: the hot path
         of the controller and the engine, after :meth:`check_vector`)."""
         dq = self.to_tangent(q)
@@ -756,7 +769,7 @@ class Robot:
             return dq if dq is not q else np.array(dq, dtype=float)
         return pin.integrate(self.model, self._neutral, dq)
 
-    def minimal_coordinates(self, q_pin: Any) -> np.ndarray:
+    def minimal_coordinates(self, q_pin: ArrayLike) -> FloatArray:
         """Inverse of :meth:`configuration`: angles in (-pi, pi] for continuous joints."""
         q_pin = np.asarray(q_pin, dtype=float)
         if q_pin.shape != (self.model.nq,):
@@ -765,18 +778,18 @@ class Robot:
             )
         return self.from_tangent(pin.difference(self.model, self._neutral, q_pin))
 
-    def split(self, x: Any) -> tuple[np.ndarray, np.ndarray]:
+    def split(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Split a vector of size n into its (unactuated, actuated) parts."""
         x = np.asarray(x, dtype=float)
         return x[: self.s], x[self.s :]
 
-    def join(self, x_u: Any, x_a: Any) -> np.ndarray:
+    def join(self, x_u: ArrayLike, x_a: ArrayLike) -> FloatArray:
         """Concatenate (x_u, x_a) into a vector of size n."""
         x_u = self.check_vector(np.atleast_1d(x_u), "q_u", self.s)
         x_a = self.check_vector(np.atleast_1d(x_a), "q_a", self.m)
         return np.concatenate([x_u, x_a])
 
-    def default_domain(self) -> tuple[np.ndarray, np.ndarray]:
+    def default_domain(self) -> tuple[FloatArray, FloatArray]:
         """Default sampling box (lower, upper) per coordinate.
 
         The URDF joint limits; continuous joints and revolute joints without finite limits
@@ -792,7 +805,7 @@ class Robot:
             lo[i], hi[i] = -span, span
         return lo, hi
 
-    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+    def position_limits(self) -> tuple[FloatArray, FloatArray]:
         """URDF position limits (lower, upper) per coordinate, (n,) each, [rad] or [m].
 
         ``(-inf, inf)`` for a continuous joint and for a joint whose limits are not usable:
@@ -828,21 +841,21 @@ class Robot:
         return float(scale)
 
     # ------------------------------------------------------------------ dynamics
-    def mass_matrix(self, q: Any) -> np.ndarray:
+    def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """Inertia matrix M(q), (n, n), from ``pin.crba`` (eq. (1) [lagr], (3) [Mblocks])."""
         q = self.check_vector(q)
         return self._mass_matrix(self.configuration_unchecked(q))
 
-    def _mass_matrix(self, qp: np.ndarray) -> np.ndarray:
+    def _mass_matrix(self, qp: FloatArray) -> FloatArray:
         return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
 
-    def mass_blocks(self, q: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def mass_blocks(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Blocks (m_uu, m_au, m_aa) of M(q), eq. (3) [Mblocks]: shapes (s,s), (m,s), (m,m)."""
         M = self.mass_matrix(q)
         s = self.s
         return M[:s, :s], M[s:, :s], M[s:, s:]
 
-    def coriolis_matrix(self, q: Any, v: Any) -> np.ndarray:
+    def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """Coriolis matrix C(q, v) from Christoffel symbols (``pin.computeCoriolisMatrix``)."""
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
@@ -851,7 +864,7 @@ class Robot:
         )
         return self.permute_matrix(np.array(C))
 
-    def potential_energy(self, q: Any) -> float:
+    def potential_energy(self, q: ArrayLike) -> float:
         """V(q) [J]: gravity (``pin.computePotentialEnergy``) plus joint springs."""
         q = self.check_vector(q)
         qp = self.configuration_unchecked(q)
@@ -861,19 +874,19 @@ class Robot:
             V += 0.5 * float(np.dot(self._k * d, d))
         return V
 
-    def potential_gradient(self, q: Any) -> np.ndarray:
+    def potential_gradient(self, q: ArrayLike) -> FloatArray:
         """grad V(q), (n,) [N] or [N m]: ``pin.computeGeneralizedGravity`` plus springs."""
         q = self.check_vector(q)
         return self._potential_gradient(q, self.configuration_unchecked(q))
 
-    def _potential_gradient(self, q: np.ndarray, qp: np.ndarray) -> np.ndarray:
+    def _potential_gradient(self, q: FloatArray, qp: FloatArray) -> FloatArray:
         g = self.from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp))
         g = np.array(g, dtype=float)
         if self._has_springs:
             g += self._k * (q - self._rest)
         return g
 
-    def terms(self, q: Any, v: Any) -> DynamicTerms:
+    def terms(self, q: ArrayLike, v: ArrayLike) -> DynamicTerms:
         """M(q), C(q, v) and grad V(q) at one state, paper order (:class:`DynamicTerms`).
 
         One call each of ``pin.crba`` (its upper triangle mirrored by
@@ -891,8 +904,8 @@ class Robot:
         return DynamicTerms(self.permute_matrix(M), self.permute_matrix(C), grad_V, self.s)
 
     def pinocchio_terms(
-        self, q: np.ndarray, v: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        self, q: FloatArray, v: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """(M upper, C, g, spring force) as compiled kernels take them (no checks).
 
         ``pin.crba``'s upper triangle, ``pin.computeCoriolisMatrix`` and
@@ -910,7 +923,7 @@ class Robot:
         spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
         return Mu, C, gp, spring
 
-    def potential_hessian(self, q: Any) -> np.ndarray:
+    def potential_hessian(self, q: ArrayLike) -> FloatArray:
         """Hessian of V(q), (n, n), from ``pin.computeGeneralizedGravityDerivatives``."""
         q = self.check_vector(q)
         qp = self.configuration_unchecked(q)
@@ -920,7 +933,7 @@ class Robot:
             H = H + np.diag(self._k)
         return H
 
-    def mass_matrix_derivatives(self, q: Any) -> np.ndarray:
+    def mass_matrix_derivatives(self, q: ArrayLike) -> FloatArray:
         """dM/dq as an array ``D`` of shape (n, n, n) with ``D[:, :, k] = dM/dq_k``.
 
         Analytical: column j of M is the RNEA torque at zero velocity and gravity with
@@ -942,7 +955,7 @@ class Robot:
             D = D[np.ix_(idx, idx, idx)]
         return D
 
-    def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
+    def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """Accelerations qdd (n,) for actuated forces tau (m,), by ``pin.aba`` (eq. (1) [lagr])."""
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
@@ -952,8 +965,8 @@ class Robot:
         return self.generalized_forward_dynamics(q, v, full)
 
     def generalized_forward_dynamics(
-        self, q: np.ndarray, v: np.ndarray, gen_force: np.ndarray
-    ) -> np.ndarray:
+        self, q: FloatArray, v: FloatArray, gen_force: FloatArray
+    ) -> FloatArray:
         """qdd (n,) under a generalised force (n,) on every coordinate, paper order, by
         ``pin.aba`` (the springs' force is subtracted here). No checks: the plant's hot
         path; q, v, gen_force are finite float64 vectors (n,) (see :meth:`check_vector`)."""
@@ -969,12 +982,12 @@ class Robot:
         return np.array(self.from_tangent(qdd))
 
     # ------------------------------------------------------------------ paper quantities
-    def coupling_matrix(self, q: Any) -> np.ndarray:
+    def coupling_matrix(self, q: ArrayLike) -> FloatArray:
         """:math:`m_{aa}^{-1} m_{au}(q)`, (m, s): the map in eq. (5) [outlag] and (22) [dotvn]."""
         _, m_au, m_aa = self.mass_blocks(q)
-        return np.linalg.solve(m_aa, m_au)
+        return cast("FloatArray", np.linalg.solve(m_aa, m_au))
 
-    def passive_outputs(self, q: Any, v: Any) -> tuple[np.ndarray, np.ndarray]:
+    def passive_outputs(self, q: ArrayLike, v: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """The passive outputs (y_u, y_a) of Prop. 1, eq. (5) [outlag].
 
         .. math::
@@ -987,7 +1000,7 @@ class Robot:
         w = Gam @ v[: self.s]
         return -w, w + v[self.s :]
 
-    def unactuated_potential(self, q_u: Any) -> float:
+    def unactuated_potential(self, q_u: ArrayLike) -> float:
         """:math:`V_u(q_u) := V(q_u, 0) - V(0, 0)` [J], so that V_u(0) = 0.
 
         Under A4, :math:`V(q) = V(0, 0) + V_a(q_a) + V_u(q_u)`; the constant V(0, 0) (where
@@ -999,7 +1012,7 @@ class Robot:
             np.concatenate([q_u, np.zeros(self.m)])
         ) - self.potential_energy(zero)
 
-    def actuated_potential(self, q_a: Any) -> float:
+    def actuated_potential(self, q_a: ArrayLike) -> float:
         """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J], so that V_a(0) = 0 (see
         :meth:`unactuated_potential`)."""
         q_a = self.check_vector(np.atleast_1d(q_a), "q_a", self.m)
@@ -1008,7 +1021,7 @@ class Robot:
             np.concatenate([np.zeros(self.s), q_a])
         ) - self.potential_energy(zero)
 
-    def storage_functions(self, q: Any, v: Any) -> tuple[float, float]:
+    def storage_functions(self, q: ArrayLike, v: ArrayLike) -> tuple[float, float]:
         """Storage functions (H_u, H_a) of Prop. 1, eq. (6) [newstofun1]/2 [J].
 
         .. math::
@@ -1034,8 +1047,8 @@ class Robot:
         return H_u, H_a
 
     def coupling_potential(
-        self, q_u: Any, *, epsabs: float = COUPLING_EPSABS, epsrel: float = COUPLING_EPSREL
-    ) -> np.ndarray:
+        self, q_u: ArrayLike, *, epsabs: float = COUPLING_EPSABS, epsrel: float = COUPLING_EPSREL
+    ) -> FloatArray:
         """V_N(q_u) in R^m with grad V_N = (m_aa^-1 m_au)^T and V_N(0) = 0 (eq. (22) [dotvn]).
 
         Computed as the line integral along the segment from 0 to q_u,
@@ -1059,7 +1072,7 @@ class Robot:
         q = np.zeros(self.n)
         model, data = self.model, self.data
 
-        def m_au_qu(t: float) -> np.ndarray:
+        def m_au_qu(t: float) -> FloatArray:
             # m_au(t q_u) q_u, read from the upper triangle crba fills (no symmetrisation)
             q[:s] = t * q_u
             Mu = pin.crba(model, data, self.configuration_unchecked(q))
@@ -1072,10 +1085,10 @@ class Robot:
         if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
             return np.asarray(fine, dtype=float)
 
-        def integrand(t: float) -> np.ndarray:
+        def integrand(t: float) -> FloatArray:
             q[:s] = t * q_u
             M = self._mass_matrix(self.configuration_unchecked(q))
-            return np.linalg.solve(M[s:, s:], M[s:, :s] @ q_u)
+            return cast("FloatArray", np.linalg.solve(M[s:, s:], M[s:, :s] @ q_u))
 
         from scipy.integrate import quad_vec
 
@@ -1170,7 +1183,7 @@ class Robot:
             )
 
     # ------------------------------------------------------------------ limits and friction
-    def _urdf_limit(self, attribute: str, from_model: np.ndarray) -> np.ndarray:
+    def _urdf_limit(self, attribute: str, from_model: FloatArray) -> FloatArray:
         """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none."""
         out = np.full(self.n, np.inf)
         if self._urdf_xml is not None:
@@ -1195,7 +1208,7 @@ class Robot:
         return np.where(usable, np.abs(vals), np.inf)
 
     @property
-    def effort_limits(self) -> np.ndarray:
+    def effort_limits(self) -> FloatArray:
         """URDF ``<limit effort>`` per coordinate, (n,) in paper order [N] or [N m].
 
         ``inf`` where the URDF gives none; unactuated joints often carry ``effort="0"``.
@@ -1203,13 +1216,13 @@ class Robot:
         return self._urdf_limit("effort", self.model.effortLimit)
 
     @property
-    def velocity_limits(self) -> np.ndarray:
+    def velocity_limits(self) -> FloatArray:
         """URDF ``<limit velocity>`` per coordinate, (n,) in paper order [m/s] or [rad/s];
         ``inf`` where the URDF gives none."""
         return self._urdf_limit("velocity", self.model.velocityLimit)
 
     @property
-    def damping_coefficients(self) -> np.ndarray:
+    def damping_coefficients(self) -> FloatArray:
         """Viscous damping of URDF ``<dynamics damping>`` per coordinate, (n,) in paper order
         [N s/m] or [N m s/rad] (Pinocchio's ``model.damping``, which ``pin.aba`` ignores)."""
         return np.array(self.from_tangent(np.asarray(self.model.damping, dtype=float)))
@@ -1221,7 +1234,7 @@ class Robot:
         )
 
     # ------------------------------------------------------------------ pickling
-    def __getstate__(self) -> dict[str, Any]:
+    def __getstate__(self) -> dict[str, object]:
         """What pickling sends (e.g. to the worker processes of
         :func:`~pidpbc_pin.simulate_many`): every attribute but the Pinocchio work buffers
         (``pin.Data``) and the visual geometry, which are rebuilt on arrival. The
@@ -1244,7 +1257,7 @@ class Robot:
         self._data0 = self._model0.createData()
 
 
-def _read_only_arrays(state: Mapping[str, Any]) -> tuple[str, ...]:
+def _read_only_arrays(state: Mapping[str, object]) -> tuple[str, ...]:
     """Names of the read-only NumPy arrays in an object's ``__dict__`` (pickling drops the
     flag: :func:`_freeze` sets it again after unpickling)."""
     return tuple(k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable)

@@ -15,12 +15,16 @@ float64 arrays of a hot loop.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from typing import Any, overload
+from collections.abc import Iterable, Mapping, Sequence
+from typing import TYPE_CHECKING, TypeGuard, cast, overload
 
 import numpy as np
 
 from .errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from .protocols import FloatArray, RobotLike
+    from .robot import Robot
 
 __all__ = [
     "MAX_SAMPLES",
@@ -44,13 +48,13 @@ MAX_SAMPLES = 100_000
 _REALS = (int, float, np.integer, np.floating)
 
 
-def _is_real(value: Any) -> bool:
+def _is_real(value: object) -> TypeGuard[int | float | np.integer | np.floating]:
     return isinstance(value, _REALS) and not isinstance(value, (bool, np.bool_))
 
 
 def real(
     name: str,
-    value: Any,
+    value: object,
     expected: str = "a real number",
     error: type[Exception] = ConfigurationError,
 ) -> float:
@@ -70,7 +74,7 @@ def real(
 
 def number(
     name: str,
-    value: Any,
+    value: object,
     *,
     low: float = -math.inf,
     high: float = math.inf,
@@ -85,7 +89,7 @@ def number(
     return x
 
 
-def flag(name: str, value: Any) -> bool:
+def flag(name: str, value: object) -> bool:
     """A True/False option; refuses the strings and numbers that ``bool()`` would accept."""
     if isinstance(value, (bool, np.bool_)):
         return bool(value)
@@ -94,12 +98,12 @@ def flag(name: str, value: Any) -> bool:
 
 def vector(
     name: str,
-    value: Any,
+    value: object,
     size: int | None = None,
     *,
     ndim: int = 1,
     names: Sequence[str] | None = None,
-) -> np.ndarray:
+) -> FloatArray:
     """A finite float64 array with ``ndim`` dimensions (the last one of ``size`` if given).
 
     Refuses text, bools and ``None`` (which NumPy would turn into numbers or objects).
@@ -136,7 +140,9 @@ def vector(
     return arr
 
 
-def state_vector(robot: Any, value: Any, name: str = "q", size: int | None = None) -> np.ndarray:
+def state_vector(
+    robot: RobotLike, value: object, name: str = "q", size: int | None = None
+) -> FloatArray:
     """A robot's vector of ``size`` (default n) finite numbers, coordinates named when size = n.
 
     The checked form of :meth:`~pidpbc_pin.Robot.check_vector` (which calls it for any
@@ -147,7 +153,7 @@ def state_vector(robot: Any, value: Any, name: str = "q", size: int | None = Non
     return vector(name, value, size, names=names)
 
 
-def samples(value: Any, name: str = "samples") -> int:
+def samples(value: object, name: str = "samples") -> int:
     """A number of samples: an integer in [1, :data:`MAX_SAMPLES`]."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
         raise ConfigurationError(f"{name} must be a positive integer, got {value!r:.60}")
@@ -159,7 +165,7 @@ def samples(value: Any, name: str = "samples") -> int:
     return int(value)
 
 
-def seed(value: Any, name: str = "seed") -> int:
+def seed(value: object, name: str = "seed") -> int:
     """A seed of ``numpy.random.default_rng``: a non-negative integer; ``None`` draws a fresh
     one (returned, so that a report can record it)."""
     if value is None:
@@ -172,27 +178,28 @@ def seed(value: Any, name: str = "seed") -> int:
 
 
 @overload
-def tolerance(value: Any, name: str, default: float) -> float: ...
+def tolerance(value: object, name: str, default: float) -> float: ...
 @overload
-def tolerance(value: Any, name: str, default: None) -> float | None: ...
-def tolerance(value: Any, name: str, default: float | None) -> float | None:
+def tolerance(value: object, name: str, default: None) -> float | None: ...
+def tolerance(value: object, name: str, default: float | None) -> float | None:
     """A relative tolerance: ``None`` (then ``default``) or a real number in (0, 1)."""
     if value is None:
         return default
-    ok = _is_real(value)
-    try:
-        ok = ok and 0.0 < float(value) < 1.0
-    except OverflowError:  # an int beyond the float64 range
-        ok = False
-    if not ok:
+    x = math.nan
+    if _is_real(value):
+        try:
+            x = float(value)
+        except OverflowError:  # an int beyond the float64 range
+            pass
+    if not 0.0 < x < 1.0:
         raise ConfigurationError(
             f"{name} must be a relative tolerance, a number in (0, 1) such as 1e-3, got "
             f"{type(value).__name__} {value!r:.60}"
         )
-    return float(value)
+    return x
 
 
-def _bounds_pair(key: str, bounds: Any) -> np.ndarray:
+def _bounds_pair(key: str, bounds: object) -> FloatArray:
     try:
         b = np.asarray(bounds, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -206,7 +213,7 @@ def _bounds_pair(key: str, bounds: Any) -> np.ndarray:
     return b
 
 
-def _box(value: Any, n: int, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+def _box(value: object, n: int, names: Sequence[str]) -> tuple[FloatArray, FloatArray]:
     accepted = (
         "domain must be None, a box (lower, upper) of two arrays of shape "
         f"({n},), or a dict joint -> (lower, upper)"
@@ -214,7 +221,8 @@ def _box(value: Any, n: int, names: Sequence[str]) -> tuple[np.ndarray, np.ndarr
     if isinstance(value, (str, bytes)):
         raise ConfigurationError(f"{accepted}; got {type(value).__name__} {value!r:.60}")
     try:
-        arr = [np.asarray(x, dtype=float) for x in value]
+        # a non-iterable raises TypeError here
+        arr = [np.asarray(x, dtype=float) for x in cast("Iterable[object]", value)]
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"{accepted}; got {value!r:.60}") from exc
     if len(arr) != 2:
@@ -230,7 +238,7 @@ def _box(value: Any, n: int, names: Sequence[str]) -> tuple[np.ndarray, np.ndarr
     return arr[0].copy(), arr[1].copy()
 
 
-def domain(robot: Any, value: Any) -> tuple[np.ndarray, np.ndarray]:
+def domain(robot: Robot, value: object) -> tuple[FloatArray, FloatArray]:
     """A sampling box (lower, upper), two read-only arrays (n,) in the order q = (q_u, q_a).
 
     ``None``: :meth:`~pidpbc_pin.Robot.default_domain`; a pair of arrays of size n; or a
@@ -269,7 +277,7 @@ def domain(robot: Any, value: Any) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def positive(name: str, value: Any, error: type[Exception] = ConfigurationError) -> float:
+def positive(name: str, value: object, error: type[Exception] = ConfigurationError) -> float:
     """A finite, strictly positive real number (not a bool); ``error`` as in :func:`real`."""
     x = real(name, value, "a positive real number", error)
     if not (math.isfinite(x) and x > 0):
