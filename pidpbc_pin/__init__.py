@@ -13,6 +13,8 @@ True
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from ._lazy import lazy_getattr
 from .errors import (  # every exception and warning class (errors.__all__)
     ActuationError,
@@ -79,6 +81,34 @@ _LAZY = {
     "RunSummary": "batch",
     "simulate_many": "batch",
 }
+
+# The lazy names as type checkers see them (run time: ``__getattr__`` below).
+if TYPE_CHECKING:
+    from .analysis import (
+        LQR,
+        ActuationTable,
+        BasinMap,
+        Comparison,
+        Linearization,
+        RegionEstimate,
+        Scenarios,
+        TuningResult,
+        basin_map,
+        find_actuations,
+        nominal_run,
+        region_of_attraction,
+        tune_gains,
+    )
+    from .analysis.compare import compare
+    from .analysis.linearize import linearize
+    from .assumptions import AssumptionReport, AssumptionResult, check_assumptions
+    from .batch import BatchResult, RunSummary, simulate_many
+    from .controller import PIDPBC, GainReport, Gains
+    from .discrete import DiscretePIDPBC
+    from .models import bundled_models, load_model
+    from .scenarios import SEC_6_2, Scenario
+    from .simulation import Controller, LimitReport, Trajectory, simulate
+
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "ActuationError",

@@ -23,7 +23,7 @@ import contextlib
 import os
 import tempfile
 from collections.abc import Callable, Iterator
-from typing import IO, TYPE_CHECKING, Any, TypeAlias
+from typing import IO, TYPE_CHECKING, Literal, TypeAlias, overload
 
 from .errors import ConfigurationError
 
@@ -113,7 +113,26 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
     return text
 
 
-@contextlib.contextmanager
+@overload
+def atomic_write(
+    path: StrPath,
+    mode: Literal["w"] = "w",
+    *,
+    argument: str = "path",
+    create_parents: bool = False,
+    encoding: str | None = "utf-8",
+    newline: str | None = None,
+) -> contextlib.AbstractContextManager[IO[str]]: ...
+@overload
+def atomic_write(
+    path: StrPath,
+    mode: Literal["wb"],
+    *,
+    argument: str = "path",
+    create_parents: bool = False,
+    encoding: str | None = "utf-8",
+    newline: str | None = None,
+) -> contextlib.AbstractContextManager[IO[bytes]]: ...
 def atomic_write(
     path: StrPath,
     mode: str = "w",
@@ -122,7 +141,7 @@ def atomic_write(
     create_parents: bool = False,
     encoding: str | None = "utf-8",
     newline: str | None = None,
-) -> Iterator[IO[Any]]:
+) -> contextlib.AbstractContextManager[IO[str] | IO[bytes]]:
     """Open ``path`` for writing so that it is replaced atomically when the block succeeds.
 
     ::
@@ -146,6 +165,18 @@ def atomic_write(
         ConfigurationError: bad ``mode`` or a path that cannot be written (see
             :func:`check_output_path`); raised before anything is written.
     """
+    return _atomic_write(path, mode, argument, create_parents, encoding, newline)
+
+
+@contextlib.contextmanager
+def _atomic_write(
+    path: StrPath,
+    mode: str,
+    argument: str,
+    create_parents: bool,
+    encoding: str | None,
+    newline: str | None,
+) -> Iterator[IO[str] | IO[bytes]]:
     if mode not in _MODES:
         raise ConfigurationError(f"mode must be one of {_MODES}, got {mode!r}")
     target = check_output_path(path, argument, create_parents=create_parents)
@@ -158,7 +189,7 @@ def atomic_write(
         raise ConfigurationError(
             f"{argument} = {target!r}: cannot create a file in {folder!r} ({exc.strerror or exc})"
         ) from exc
-    f: IO[Any] | None = None
+    f: IO[str] | IO[bytes] | None = None
     try:
         os.chmod(tmp, _permissions(target))
         if mode == "wb":

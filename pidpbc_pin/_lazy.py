@@ -14,12 +14,15 @@ from typing import Any
 
 
 def lazy_getattr(
-    package: str, names: Mapping[str, str], namespace: dict[str, Any]
-) -> Callable[[str], Any]:
+    package: str, names: Mapping[str, str], namespace: dict[str, object]
+) -> Callable[[str], object]:
     """A ``__getattr__`` for ``package`` that imports ``names[attr]`` (a submodule) on first
-    access of ``attr`` and caches the value in ``namespace`` (the package's globals)."""
+    access of ``attr`` and caches the value in ``namespace`` (the package's globals).
 
-    def __getattr__(name: str) -> Any:
+    Type checkers see the lazy names through the package's ``if TYPE_CHECKING:`` imports;
+    this function only answers at run time."""
+
+    def __getattr__(name: str) -> object:
         if name in names:
             module = importlib.import_module(f".{names[name]}", package)
             value = getattr(module, name)
@@ -57,10 +60,10 @@ class LazyModule:
             object.__setattr__(self, "_module", module)
         return module
 
-    def __getattr__(self, attr: str) -> Any:
+    def __getattr__(self, attr: str) -> Any:  # a module's attributes: any value
         return getattr(self._load(), attr)
 
-    def __setattr__(self, attr: str, value: Any) -> None:
+    def __setattr__(self, attr: str, value: object) -> None:
         raise AttributeError(f"LazyModule({self._name!r}) is read-only")
 
     def __repr__(self) -> str:

@@ -40,11 +40,16 @@ import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import MeshNotFoundWarning, URDFError, URDFFileNotFound
+
+if TYPE_CHECKING:
+    import pinocchio as pin
+
+    from .protocols import FloatArray
 
 #: Relative tolerance for CAD rounding in the inertia checks: a tensor is accepted when its
 #: smallest principal moment is >= -INERTIA_RTOL times the largest and
@@ -134,7 +139,7 @@ def decode_xml_bytes(data: bytes, source: str) -> str:
     return text
 
 
-def read_urdf(urdf: Any) -> tuple[str, str | None]:
+def read_urdf(urdf: object) -> tuple[str, str | None]:
     """Return (xml_text, path or None). A string containing '<' is XML, else a path."""
     if isinstance(urdf, (bytes, bytearray)):
         return decode_xml_bytes(bytes(urdf), "URDF bytes"), None
@@ -267,7 +272,7 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
 # ---------------------------------------------------------------------------- numbers
 def _numbers(
     text: str | None, count: int, default: str, what: str, source: str, **where: str
-) -> np.ndarray:
+) -> FloatArray:
     raw = default if text is None else text
     try:
         vals = [float(x) for x in raw.split()]
@@ -283,7 +288,9 @@ def _numbers(
     return arr
 
 
-def _origin(el: ET.Element | None, what: str, source: str, **where: str) -> tuple[Any, Any]:
+def _origin(
+    el: ET.Element | None, what: str, source: str, **where: str
+) -> tuple[FloatArray, FloatArray]:
     if el is None:
         return np.zeros(3), np.zeros(3)
     xyz = _numbers(el.get("xyz"), 3, "0 0 0", f"{what} origin xyz", source, **where)
@@ -291,7 +298,7 @@ def _origin(el: ET.Element | None, what: str, source: str, **where: str) -> tupl
     return xyz, rpy
 
 
-def rpy_matrix(rpy: np.ndarray) -> np.ndarray:
+def rpy_matrix(rpy: FloatArray) -> FloatArray:
     """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
     r, p, y = rpy
     cr, sr, cp, sp, cy, sy = (
@@ -317,9 +324,9 @@ class Inertial:
     frame (``rotation`` is the inertial frame's orientation)."""
 
     mass: float
-    com: np.ndarray
-    rotation: np.ndarray
-    inertia: np.ndarray
+    com: FloatArray
+    rotation: FloatArray
+    inertia: FloatArray
 
 
 def read_inertial(link: ET.Element, source: str) -> Inertial | None:
@@ -417,7 +424,7 @@ def check_inertial(
     return inl
 
 
-def _tensor_problem(name: str, tensor: np.ndarray) -> str | None:
+def _tensor_problem(name: str, tensor: FloatArray) -> str | None:
     """Why an inertia tensor is not that of a rigid body (PSD, triangle inequality), or None."""
     w = np.linalg.eigvalsh(tensor)
     top = max(abs(float(w[-1])), 1e-300)
@@ -599,7 +606,7 @@ def pinocchio_messages(text: str) -> list[str]:
     return msgs
 
 
-def build_model(xml: str, source: str) -> tuple[Any, list[str]]:
+def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
     """``pin.buildModelFromXML`` with urdfdom's messages captured: (model, messages)."""
     import pinocchio as pin
 
@@ -617,7 +624,7 @@ def build_model(xml: str, source: str) -> tuple[Any, list[str]]:
 
 
 # ---------------------------------------------------------------------------- visuals
-def primitive_shape(mass: float, inertia: np.ndarray) -> tuple[str, np.ndarray, np.ndarray]:
+def primitive_shape(mass: float, inertia: FloatArray) -> tuple[str, FloatArray, FloatArray]:
     """(kind, sizes, R) of a shape with the given mass [kg] and inertia [kg m^2] about its COM.
 
     A solid box of the same principal moments, sides
@@ -652,7 +659,7 @@ def _resolve_mesh(filename: str, dirs: Sequence[str]) -> str | None:
     return next((c for c in cands if os.path.isfile(c)), None)
 
 
-def _matrix_rpy(R: np.ndarray) -> np.ndarray:
+def _matrix_rpy(R: FloatArray) -> FloatArray:
     import pinocchio as pin
 
     return np.asarray(pin.rpy.matrixToRpy(R), dtype=float)
@@ -723,7 +730,7 @@ def visual_xml(xml: str, dirs: Sequence[str], source: str, replace_all: bool = F
     return ET.tostring(root, encoding="unicode")
 
 
-def primitive_geometry(model: Any) -> Any:
+def primitive_geometry(model: pin.Model) -> pin.GeometryModel:
     """A visual ``pin.GeometryModel`` of one primitive per body, from ``model.inertias``."""
     import coal
     import pinocchio as pin

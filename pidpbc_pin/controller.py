@@ -41,8 +41,9 @@ by that constant so that the closed loop still regulates to exactly :math:`q^\\s
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import pinocchio as pin
@@ -58,6 +59,14 @@ from .errors import (
 )
 from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR, Robot
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from .analysis.linearize import Linearization
+    from .assumptions import AssumptionReport
+    from .discrete import DiscretePIDPBC, TorqueLimits
+    from .protocols import ComplexArray, DomainLike, FloatArray
 
 __all__ = [
     "A5_MARGIN",
@@ -104,7 +113,7 @@ CLASS_CHECK_SAMPLES = 64
 ROOT_XTOL = 1e-15
 
 
-def _gain_array(name: str, value: Any) -> np.ndarray:
+def _gain_array(name: str, value: object) -> FloatArray:
     """A gain as a float64 array (0-d or 2-d), refusing bools, text and non-numbers."""
     if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
         raise GainError(
@@ -128,7 +137,7 @@ def _gain_array(name: str, value: Any) -> np.ndarray:
     return arr
 
 
-def _as_matrix(name: str, value: Any, m: int) -> np.ndarray:
+def _as_matrix(name: str, value: object, m: int) -> FloatArray:
     arr = _gain_array(name, value)
     if arr.ndim == 0:
         arr = float(arr) * np.eye(m)
@@ -140,7 +149,7 @@ def _as_matrix(name: str, value: Any, m: int) -> np.ndarray:
     return arr
 
 
-def _scalar_gain(name: str, val: Any) -> float:
+def _scalar_gain(name: str, val: object) -> float:
     """ke, ka, ku: a finite nonzero real number (not a bool, not text)."""
     fval = validation.real(f"gain {name}", val, "a real number (int or float)", GainError)
     if not np.isfinite(fval) or fval == 0.0:
@@ -166,9 +175,9 @@ class Gains:
     ke: float
     ka: float
     ku: float
-    KP: Any = 1.0
-    KI: Any = 1.0
-    KD: Any = 0.0
+    KP: ArrayLike = 1.0
+    KI: ArrayLike = 1.0
+    KD: ArrayLike = 0.0
 
     def __post_init__(self) -> None:
         for name in ("ke", "ka", "ku"):
@@ -183,7 +192,7 @@ class Gains:
                 "the unactuated coordinates drop out of the controller"
             )
 
-    def matrices(self, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def matrices(self, m: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(KP, KI, KD) as (m, m) arrays, validated (KP, KI > 0, KD >= 0)."""
         KP = _as_matrix("KP", self.KP, m)
         KI = _as_matrix("KI", self.KI, m)
@@ -201,13 +210,13 @@ class Gains:
                 )
         return KP, KI, KD
 
-    def replace(self, **changes: Any) -> Gains:
+    def replace(self, **changes: ArrayLike) -> Gains:
         """A copy with some gains changed (for gain sweeps)."""
         values = {k: getattr(self, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")}
         values.update(changes)
         return Gains(**values)
 
-    def output_matrix(self, X: np.ndarray) -> np.ndarray:
+    def output_matrix(self, X: FloatArray) -> FloatArray:
         """:math:`\\Gamma = [(k_a - k_u) X,\\ k_a I_m]` (m, n), the matrix of
         :math:`y_d = \\Gamma(q_u) \\dot q` (eq. (13) [yd1]) for :math:`X = m_{aa}^{-1} m_{au}(q_u)`
         (m, s); at q* it is also the Jacobian of z1 of eq. (24) [z11] with respect to q."""
@@ -261,7 +270,7 @@ class PIDPBC:
         self,
         robot: Robot,
         gains: Gains,
-        q_star: Any,
+        q_star: ArrayLike | Literal["nearest"],
         cancel_potential: bool = True,
         derivative: str = "exact",
         *,
@@ -269,8 +278,8 @@ class PIDPBC:
         check_class: bool = True,
         equilibrium_tol: float = EQUILIBRIUM_TOLERANCE,
         assumption_tol: float | None = None,
-        q_star_guess: Any = None,
-        _report: Any = None,
+        q_star_guess: ArrayLike | None = None,
+        _report: AssumptionReport | None = None,
     ) -> None:
         self._set_arguments(robot, gains, cancel_potential, derivative, derivative_filter)
         check_class = validation.flag("check_class", check_class)
@@ -287,7 +296,12 @@ class PIDPBC:
         self._check_well_posed()
 
     def _set_arguments(
-        self, robot: Any, gains: Any, cancel_potential: Any, derivative: Any, derivative_filter: Any
+        self,
+        robot: object,
+        gains: object,
+        cancel_potential: object,
+        derivative: object,
+        derivative_filter: Sequence[float],
     ) -> None:
         """Step 1 of the construction: the arguments checked and stored; no Pinocchio call."""
         if not isinstance(robot, Robot):
@@ -332,7 +346,7 @@ class PIDPBC:
             s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self.KP, self.KI, self.KD
         )
 
-    def _assign_equilibrium(self, q_star: np.ndarray) -> None:
+    def _assign_equilibrium(self, q_star: FloatArray) -> None:
         """Step 3: q* stored, with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature),
         s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
         s, m = self._s, self._m
@@ -361,19 +375,19 @@ class PIDPBC:
             )
 
     @property
-    def coupling_potential_star(self) -> np.ndarray:
+    def coupling_potential_star(self) -> FloatArray:
         """:math:`V_N(q_u^\\star)` (m,), read-only: the constant of eq. (24) [z11] at the set
         point."""
         return self._VN_star
 
     @property
-    def potential_slope(self) -> np.ndarray:
+    def potential_slope(self) -> FloatArray:
         """:math:`s_a = \\nabla V_a(q_a^\\star)` (m,) [N] or [N m], read-only (the slope of the
         affine V_a of A8, which the integrator balances without cancellation)."""
         return self._s_a
 
     @property
-    def kernel_parameters(self) -> tuple[np.ndarray, np.ndarray]:
+    def kernel_parameters(self) -> tuple[FloatArray, FloatArray]:
         """(params, gains) packed for the compiled torque kernel (``_kernels.pack``)."""
         return self._kparams, self._kgains
 
@@ -387,11 +401,11 @@ class PIDPBC:
         )
 
     @property
-    def z1_equilibrium(self) -> np.ndarray:
+    def z1_equilibrium(self) -> FloatArray:
         """Integrator value at the equilibrium: 0, or -k_e K_I^-1 s_a without cancellation."""
         return self._z1_eq
 
-    def check_class(self) -> Any:
+    def check_class(self) -> AssumptionReport:
         """Step 2 of the construction (unless ``check_class=False``): the robot's class.
 
         :func:`~pidpbc_pin.check_assumptions` on :data:`CLASS_CHECK_SAMPLES` seeded samples
@@ -422,7 +436,7 @@ class PIDPBC:
             )
         return report
 
-    def _resolve_q_star(self, q_star: Any, guess: Any) -> tuple[np.ndarray, str]:
+    def _resolve_q_star(self, q_star: object, guess: object) -> tuple[FloatArray, str]:
         """(q*, note): the given q* checked by eq. (25) [nabvu1], or the root found for
         "nearest"."""
         robot = self.robot
@@ -461,7 +475,7 @@ class PIDPBC:
         self._check_equilibrium(q)
         return q, "q* given"
 
-    def _check_equilibrium(self, q_star: np.ndarray) -> None:
+    def _check_equilibrium(self, q_star: FloatArray) -> None:
         robot = self.robot
         s = robot.s
         grad = robot.potential_gradient(q_star)[:s]
@@ -479,7 +493,7 @@ class PIDPBC:
             q_a=q_star[s:],
         )
 
-    def _nearest_equilibrium(self, q_star: np.ndarray) -> np.ndarray | None:
+    def _nearest_equilibrium(self, q_star: FloatArray) -> FloatArray | None:
         """Root of grad V_u(q_u, q_a*) = 0 from q_u*, by ``scipy.optimize.root`` (hybr)
         with the analytical Hessian; ``None`` unless it meets the tolerance."""
         from scipy.optimize import root
@@ -488,10 +502,10 @@ class PIDPBC:
         s = robot.s
         qa = q_star[s:]
 
-        def fun(qu: np.ndarray) -> np.ndarray:
+        def fun(qu: FloatArray) -> FloatArray:
             return robot.potential_gradient(np.concatenate([qu, qa]))[:s]
 
-        def jac(qu: np.ndarray) -> np.ndarray:
+        def jac(qu: FloatArray) -> FloatArray:
             return robot.potential_hessian(np.concatenate([qu, qa]))[:s, :s]
 
         try:
@@ -506,17 +520,17 @@ class PIDPBC:
         return None
 
     # ------------------------------------------------------------------ dynamic terms
-    def _gamma(self, X: np.ndarray) -> np.ndarray:
+    def _gamma(self, X: FloatArray) -> FloatArray:
         return self.gains.output_matrix(X)
 
-    def y_d(self, q: Any, v: Any) -> np.ndarray:
+    def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. (13) [yd1]), (m,)."""
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
         X = self.robot.coupling_matrix(q)
         return self._gamma(X) @ v
 
-    def nonlinear_gain(self, q: Any) -> np.ndarray:
+    def nonlinear_gain(self, q: ArrayLike) -> FloatArray:
         """K(q_u) of eq. (15) [bark0], (m, m).
 
         .. math::
@@ -533,11 +547,11 @@ class PIDPBC:
         g = self.gains
         return _kernels.gain_numpy(M, X, s, g.ke, g.ka, g.ku, self.KD)
 
-    def det_gain(self, q: Any) -> float:
+    def det_gain(self, q: ArrayLike) -> float:
         """det K(q_u): A5 asks it to stay away from 0."""
         return float(np.linalg.det(self.nonlinear_gain(q)))
 
-    def derivative_drift(self, q: Any, v: Any) -> np.ndarray:
+    def derivative_drift(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """S(q, qdot) of eq. (16) [bfS]: the part of K_D dy_d/dt that does not depend on u, (m,)."""
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
@@ -547,7 +561,7 @@ class PIDPBC:
             t.M, t.C, t.grad_V, t.coupling, v, self._s, g.ka, g.ku, self.KD, self.cancel_potential
         )
 
-    def input_u(self, q: Any, tau: Any) -> np.ndarray:
+    def input_u(self, q: ArrayLike, tau: ArrayLike) -> FloatArray:
         """The PID's input signal: u = tau - grad V_a(q_a) (eq. (4) [utau]), or tau (Prop. 4)."""
         tau = np.asarray(tau, dtype=float)
         if not self.cancel_potential:
@@ -649,8 +663,8 @@ class PIDPBC:
         )
 
     def controller_rates(
-        self, q: Any, v: Any, z1: Any, z2: Any = None
-    ) -> tuple[np.ndarray, np.ndarray | None]:
+        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
+    ) -> tuple[FloatArray, FloatArray | None]:
         """(dz1/dt, dz2/dt): dz1/dt = y_d (eq. (11) [pidcon1]), dz2/dt = b (y_d - z2) (eq. (17)
         [appdif])."""
         yd = self.y_d(q, v)
@@ -661,7 +675,7 @@ class PIDPBC:
         return yd, None
 
     # ------------------------------------------------------------------ equilibrium assignment
-    def initial_integrator(self, q: Any) -> np.ndarray:
+    def initial_integrator(self, q: ArrayLike) -> FloatArray:
         """z1(0) of eq. (26) [z10] that assigns the equilibrium q* (Prop. 2), (m,); at any q, the
         static form of the integrator (eq. (24) [z11]), which the integrator keeps along the
         closed loop.
@@ -679,17 +693,17 @@ class PIDPBC:
         VN = self.robot.coupling_potential(q[:s])
         return g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
 
-    def initial_filter_state(self, q0: Any, v0: Any) -> np.ndarray | None:
+    def initial_filter_state(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray | None:
         """z2(0) = y_d(0) for the filtered derivative (the estimate starts at 0); else None."""
         if self.derivative != "filtered":
             return None
         return self.y_d(q0, v0)
 
-    def static_torque(self, q: Any, v: Any, z2: Any = None) -> np.ndarray:
+    def static_torque(self, q: ArrayLike, v: ArrayLike, z2: ArrayLike | None = None) -> FloatArray:
         """Torque of the static state feedback where z1 = :meth:`initial_integrator` (q)."""
         return self.torque(q, v, self.initial_integrator(q), z2)
 
-    def with_setpoint(self, q_star: Any) -> PIDPBC:
+    def with_setpoint(self, q_star: ArrayLike | Literal["nearest"]) -> PIDPBC:
         """The same controller for another equilibrium (validated; gains unchanged)."""
         new = type(self)(
             self.robot,
@@ -706,7 +720,7 @@ class PIDPBC:
         new.form = self.form
         return new
 
-    def integrator_jump(self, q_star_new: Any) -> np.ndarray:
+    def integrator_jump(self, q_star_new: ArrayLike) -> FloatArray:
         """Change of z1 at a set-point change q* -> q*' (m,).
 
         The PID's equilibrium is fixed by the constant kappa of eq. (24) [z11], set once through
@@ -731,7 +745,7 @@ class PIDPBC:
         )
 
     # ------------------------------------------------------------------ Lyapunov terms
-    def desired_inertia(self, q: Any) -> np.ndarray:
+    def desired_inertia(self, q: ArrayLike) -> FloatArray:
         """M_d(q_u) of eq. (32) [mdph], (n, n).
 
         .. math::
@@ -754,7 +768,7 @@ class PIDPBC:
         D = g.ke * g.ka * m_aa + g.ka**2 * KD
         return np.block([[A, B.T], [B, D]])
 
-    def desired_potential(self, q: Any) -> float:
+    def desired_potential(self, q: ArrayLike) -> float:
         """V_d(q) of eq. (34) [vdph] [J-like units of k_e k_u V]:
 
         .. math::
@@ -768,12 +782,12 @@ class PIDPBC:
         w = self.initial_integrator(q) - self._z1_eq
         return g.ke * g.ku * self.robot.unactuated_potential(q[:s]) + 0.5 * float(w @ self.KI @ w)
 
-    def lyapunov(self, q: Any, v: Any) -> float:
+    def lyapunov(self, q: ArrayLike, v: ArrayLike) -> float:
         """H_d(q, qdot) = 1/2 qdot^T M_d qdot + V_d(q) (eq. (33) [tilhd] with eq. (34) [vdph])."""
         v = self.robot.check_vector(v, "v")
         return 0.5 * float(v @ self.desired_inertia(q) @ v) + self.desired_potential(q)
 
-    def storage(self, q: Any, v: Any, z1: Any) -> float:
+    def storage(self, q: ArrayLike, v: ArrayLike, z1: ArrayLike) -> float:
         """U(q, qdot, z1) of eq. (28) [u]; along the closed loop dU/dt = -|y_d|^2_{K_P} (eq. (29)
         [dotu]).
 
@@ -804,7 +818,9 @@ class PIDPBC:
         )
 
     # ------------------------------------------------------------------ gain conditions
-    def check_gains(self, samples: int = 256, domain: Any = None, seed: int = 0) -> GainReport:
+    def check_gains(
+        self, samples: int = 256, domain: DomainLike = None, seed: int = 0
+    ) -> GainReport:
         """Check A5, A7 and the sign condition of Lemma 1 on seeded samples of a domain.
 
         * **A5**: det K(q_u) keeps one sign and stays away from 0: residual
@@ -857,7 +873,7 @@ class PIDPBC:
     stop_name = "det K(q_u)"
     stop_reason = "the control law (eq. (14) [bark]) becomes singular (A5 fails along the motion)"
 
-    def __getstate__(self) -> dict[str, Any]:
+    def __getstate__(self) -> dict[str, object]:
         # the simulation caches (a closure, the last det K) are rebuilt after unpickling
         state = dict(self.__dict__)
         for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast"):
@@ -889,7 +905,14 @@ class PIDPBC:
         k = self._m if self.form == "integrator" else 0
         return k + (self._m if self.derivative == "filtered" else 0)
 
-    def initial_state(self, q0: Any, v0: Any, *, z1: Any = None, z2: Any = None) -> np.ndarray:
+    def initial_state(
+        self,
+        q0: ArrayLike,
+        v0: ArrayLike,
+        *,
+        z1: ArrayLike | None = None,
+        z2: ArrayLike | None = None,
+    ) -> FloatArray:
         """xi(0): z1(0) of eq. (26) [z10] (or ``z1``) and z2(0) = y_d(0) (or ``z2``) as they
         apply."""
         robot, m = self.robot, self._m
@@ -915,7 +938,7 @@ class PIDPBC:
             raise ConfigurationError("z2_0 is given but the controller uses derivative='exact'")
         return np.concatenate(parts) if parts else np.zeros(0)
 
-    def _parts(self, q: np.ndarray, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _parts(self, q: FloatArray, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         m = self._m
         if self.form == "integrator":
             z1 = xi[:m]
@@ -1005,7 +1028,7 @@ class PIDPBC:
             return last[1]
         return self.det_gain(q)
 
-    def state_jump(self, new: PIDPBC, xi: Any) -> np.ndarray:
+    def state_jump(self, new: PIDPBC, xi: ArrayLike) -> FloatArray:
         """xi right after switching to ``new`` (another set point): z1 jumps by
         :meth:`integrator_jump` in the integrator form; z2 and the static form do not jump."""
         xi = np.array(xi, dtype=float)
@@ -1135,7 +1158,9 @@ class PIDPBC:
         self.__dict__["_sampled_fast"] = law
         return law
 
-    def dissipation_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> float:
+    def dissipation_rate(
+        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, xi_dot: ArrayLike | None
+    ) -> float:
         """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. (29) [dotu])."""
         if xi_dot is not None and self.form == "integrator":
             yd = np.asarray(xi_dot)[: self._m]
@@ -1151,11 +1176,13 @@ class PIDPBC:
         more state in every step."""
         return self._m if (self.form == "static" and not sampled) else 0
 
-    def auxiliary_initial(self, q0: Any, v0: Any) -> np.ndarray:
+    def auxiliary_initial(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray:
         """V_N(q_u(0)) (one quadrature, :meth:`Robot.coupling_potential`)."""
         return self.robot.coupling_potential(np.asarray(q0, dtype=float)[: self._s])
 
-    def auxiliary_rate(self, q: Any, v: Any, xi: Any, xi_dot: Any) -> np.ndarray:
+    def auxiliary_rate(
+        self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray | None
+    ) -> FloatArray:
         """dV_N/dt = m_aa^-1 m_au(q_u) qdot_u (eq. (22) [dotvn]), at the true state.
 
         In the continuous integrator form it is read off dz1/dt = y_d:
@@ -1168,13 +1195,13 @@ class PIDPBC:
 
     def diagnostics(
         self,
-        q: np.ndarray,
-        v: np.ndarray,
-        xi: np.ndarray,
-        tau: np.ndarray,
-        aux: np.ndarray | None = None,
+        q: FloatArray,
+        v: FloatArray,
+        xi: FloatArray,
+        tau: FloatArray,
+        aux: FloatArray | None = None,
         period: float = 0.0,
-    ) -> dict[str, np.ndarray | None]:
+    ) -> dict[str, FloatArray | None]:
         """The signals recorded for each sample (rows): z1, z2, u, y_d, K, det_K, H_d, U.
 
         One ``pin.crba``, one ``pin.computeGeneralizedGravity`` and one or two
@@ -1191,7 +1218,7 @@ class PIDPBC:
         return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
 
     # ------------------------------------------------------------------ linearisation
-    def linearize(self) -> Any:
+    def linearize(self) -> Linearization:
         """Tangent linearisation of the closed loop at (q*, 0, z1*[, 0]) (analytical).
 
         State (q, qdot, z1), plus z2 with the filtered derivative; both variants, whatever
@@ -1204,7 +1231,7 @@ class PIDPBC:
 
         return closed_loop_linearization(self)
 
-    def poles(self) -> np.ndarray:
+    def poles(self) -> ComplexArray:
         """Closed-loop poles [1/s]: eigenvalues of :meth:`linearize` on the level set of the
         integrator's invariant (eq. (24) [z11]) that z1(0) of eq. (26) [z10] selects, i.e. without
         the m
@@ -1216,7 +1243,7 @@ class PIDPBC:
     #: arrays made read-only on construction; pickling drops the flag, unpickling sets it
     _READ_ONLY = ("q_star", "KP", "KI", "KD", "_z1_eq")
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
+    def __setstate__(self, state: dict[str, object]) -> None:
         """Unpickling (e.g. in the workers of :func:`~pidpbc_pin.simulate_many`): the
         attributes as sent (the robot rebuilds its own buffers, see ``Robot.__setstate__``),
         so that the copy computes the same torques bit for bit without re-running the
@@ -1232,9 +1259,9 @@ class PIDPBC:
         self,
         dt: float,
         *,
-        torque_limits: Any = None,
+        torque_limits: TorqueLimits = None,
         anti_windup: str | None = "conditional",
-    ) -> Any:
+    ) -> DiscretePIDPBC:
         """A stateful stepper for a control loop of period dt [s]: ``tau = stepper.step(q, v)``.
 
         The engine's sampled-data controller (``simulate(..., control_period=dt)``: Tustin
@@ -1248,7 +1275,7 @@ class PIDPBC:
 
 
 # ---------------------------------------------------------------------------- gain conditions
-def _a5(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
+def _a5(ctrl: PIDPBC, qs: FloatArray) -> AssumptionResult:
     """A5: det K(q_u) of one sign on the samples and min |det K| / |k_e|^m > A5_MARGIN."""
     dets = np.array([ctrl.det_gain(q) for q in qs])
     margin = float(np.min(np.abs(dets)) / abs(ctrl.gains.ke) ** ctrl.robot.m)
@@ -1270,7 +1297,7 @@ def _a5(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
     )
 
 
-def _filter(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
+def _filter(ctrl: PIDPBC, qs: FloatArray) -> AssumptionResult:
     """The fast mode of the approximate differentiator decays: with e = y_d - z2,
     de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms)."""
     g, m = ctrl.gains, ctrl.robot.m
@@ -1299,7 +1326,7 @@ def _filter(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
     )
 
 
-def _vd_hessian(ctrl: PIDPBC) -> np.ndarray:
+def _vd_hessian(ctrl: PIDPBC) -> FloatArray:
     """Hessian of V_d at q*: k_e k_u grad^2 V_u(q_u*) (+) 0 + J^T K_I J with J = Gamma(q_u*)."""
     robot, g, s = ctrl.robot, ctrl.gains, ctrl.robot.s
     J = g.output_matrix(robot.coupling_matrix(ctrl.q_star))
@@ -1308,7 +1335,7 @@ def _vd_hessian(ctrl: PIDPBC) -> np.ndarray:
     return H
 
 
-def _a7(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:
+def _a7(ctrl: PIDPBC, qs: FloatArray) -> AssumptionResult:
     """A7: M_d(q_u) > 0 on the samples and V_d with an isolated minimum at q* (Hessian
     positive definite); V_d(q) < V_d(q*) on a sample makes the minimum only local."""
     ratios = []
@@ -1411,5 +1438,5 @@ class GainReport(CheckReport):
             (f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}."),
         )
 
-    def _extra_dict(self) -> dict[str, Any]:
+    def _extra_dict(self) -> dict[str, object]:
         return {"controller": self.controller}

@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, TypedDict
 
 import numpy as np
 from lxml import etree
@@ -49,6 +49,7 @@ if TYPE_CHECKING:
     from importlib.abc import Traversable
 
     import yourdfpy
+    from _typeshed import DataclassInstance
 else:
     yourdfpy = LazyModule("yourdfpy")
 
@@ -461,8 +462,8 @@ def _to_xml(
     robot: yourdfpy.Robot,
     transmissions: Sequence[yourdfpy.Transmission],
     model: str,
-    params: Any,
-    extras: Mapping[str, Any],
+    params: DataclassInstance,
+    extras: Mapping[str, str],
 ) -> str:
     """Write the URDF with yourdfpy's writer, add transmissions and a header comment."""
     urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
@@ -834,11 +835,23 @@ def _build_two_mass_spring(p: TwoMassSpringParams):
 
 
 # ---------------------------------------------------------------------------- registry
-def _gravity_option(p: Any) -> dict[str, Any]:
+class _RobotOptions(TypedDict, total=False):
+    """What URDF cannot carry: keyword arguments of :meth:`Robot.from_urdf`."""
+
+    gravity: tuple[float, float, float]
+    springs: dict[str, float]
+
+
+class _WithGravity(Protocol):
+    @property
+    def gravity(self) -> float: ...
+
+
+def _gravity_option(p: _WithGravity) -> _RobotOptions:
     return {"gravity": (0.0, 0.0, -float(p.gravity))}
 
 
-def _two_mass_options(p: TwoMassSpringParams) -> dict[str, Any]:
+def _two_mass_options(p: TwoMassSpringParams) -> _RobotOptions:
     springs = {"spring": float(p.stiffness)}
     if p.base_stiffness:
         springs["mass1"] = float(p.base_stiffness)
@@ -858,16 +871,16 @@ class ModelSpec:
     """
 
     name: str
-    params_type: type
+    params_type: type[DataclassInstance]
     build: Callable[[Any], tuple[yourdfpy.Robot, list[str]]]
-    options: Callable[[Any], dict[str, Any]]
+    options: Callable[[Any], _RobotOptions]
     summary: str
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in fields(self.params_type))
 
-    def parameters(self, overrides: Mapping[str, Any] | None = None) -> Any:
+    def parameters(self, overrides: Mapping[str, float] | None = None) -> DataclassInstance:
         """The parameter dataclass with ``overrides`` applied, each checked."""
         overrides = dict(overrides or {})
         valid = self.parameter_names
@@ -894,11 +907,11 @@ class ModelSpec:
             values[key] = x
         return self.params_type(**values)
 
-    def urdf(self, params: Any) -> str:
+    def urdf(self, params: DataclassInstance) -> str:
         """URDF XML of the model for a parameter dataclass."""
         robot, actuated = self.build(params)
         opts = self.options(params)
-        extras: dict[str, Any] = {"actuated joints (transmissions)": ", ".join(actuated)}
+        extras = {"actuated joints (transmissions)": ", ".join(actuated)}
         if "springs" in opts:
             extras["joint springs, not expressible in URDF (joint: stiffness)"] = ", ".join(
                 f"{j}: {k!r}" for j, k in opts["springs"].items()
@@ -969,7 +982,7 @@ def bundled_models() -> tuple[str, ...]:
     return tuple(MODELS)
 
 
-def _generate(name: str, params: Mapping[str, Any]) -> str:
+def _generate(name: str, params: Mapping[str, float]) -> str:
     spec = _spec(name)
     return spec.urdf(spec.parameters(params))
 

@@ -26,11 +26,22 @@ from typing import Protocol, TypeAlias, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ArrayLike", "DomainLike", "FloatArray", "IntArray", "RobotLike", "TrajectoryLike"]
+__all__ = [
+    "ArrayLike",
+    "ComplexArray",
+    "DomainLike",
+    "FloatArray",
+    "IntArray",
+    "RobotLike",
+    "TrajectoryLike",
+]
 
 #: A NumPy float64 array: what every function of the library returns (and what the hot
 #: paths take unchecked). User inputs that are converted are :data:`ArrayLike`.
 FloatArray: TypeAlias = NDArray[np.float64]
+
+#: A NumPy complex128 array (eigenvalues, poles [1/s]).
+ComplexArray: TypeAlias = NDArray[np.complex128]
 
 #: A NumPy array of indices (``numpy.intp``), e.g. :attr:`Robot.velocity_index
 #: <pidpbc_pin.Robot.velocity_index>`.
