@@ -33,6 +33,7 @@ __all__ = [
     "FloatArray",
     "IntArray",
     "RobotLike",
+    "TorqueLimits",
     "TrajectoryLike",
 ]
 
@@ -52,6 +53,12 @@ IntArray: TypeAlias = NDArray[np.intp]
 #: ``(lower, upper)`` of two arrays (n,) in the order q = (q_u, q_a), or a mapping
 #: ``{joint: (lower, upper)}`` overriding the default box for some joints [rad] or [m].
 DomainLike: TypeAlias = "Mapping[str, ArrayLike] | ArrayLike | None"
+
+#: Bounds of the actuated forces [N] or [N m] as ``simulate(..., torque_limits=...)`` and
+#: the discrete stepper take them: ``None`` (none), ``"urdf"`` (the URDF's ``<limit effort>``
+#: of the actuated joints), a bound b (scalar or (m,)) meaning [-b, b], or a pair
+#: ``(lower, upper)`` of (m,) arrays.
+TorqueLimits: TypeAlias = "str | ArrayLike | tuple[ArrayLike, ArrayLike] | None"
 
 
 @runtime_checkable

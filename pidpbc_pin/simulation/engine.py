@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -14,6 +14,13 @@ from .continuous import run_continuous
 from .options import Options, fmt, make_options
 from .sampled import run_sampled
 from .trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ..protocols import TorqueLimits
+    from ..robot import Robot
+    from .protocol import Controller
 
 __all__ = ["ENGINES", "run_pinocchio", "simulate"]
 
@@ -104,18 +111,18 @@ ENGINES: dict[str, Callable[[Options], Trajectory]] = {"pinocchio": run_pinocchi
 
 
 def simulate(
-    ctrl: Any,
-    q0: Any,
-    v0: Any = None,
+    ctrl: Controller,
+    q0: ArrayLike,
+    v0: ArrayLike | None = None,
     t_final: float = 10.0,
-    setpoints: Iterable[tuple[float, Any]] | None = (),
+    setpoints: Iterable[tuple[float, ArrayLike]] | None = (),
     *,
-    z1_0: Any = None,
-    z2_0: Any = None,
-    xi0: Any = None,
+    z1_0: ArrayLike | None = None,
+    z2_0: ArrayLike | None = None,
+    xi0: ArrayLike | None = None,
     form: str | None = None,
     control_period: float | None = None,
-    t_eval: Any = None,
+    t_eval: ArrayLike | None = None,
     n_out: int = 1001,
     method: str = "DOP853",
     rtol: float = 1e-9,
@@ -126,12 +133,12 @@ def simulate(
     max_steps: int | None = 1_000_000,
     record_dissipation: bool = False,
     progress: Callable[[float, float], None] | None = None,
-    plant: Any = None,
+    plant: Robot | None = None,
     damping: bool = True,
-    disturbance: Any = None,
-    measurement_noise: Any = None,
+    disturbance: ArrayLike | Callable[[float], ArrayLike] | None = None,
+    measurement_noise: ArrayLike | None = None,
     seed: int | None = None,
-    torque_limits: Any = None,
+    torque_limits: TorqueLimits = None,
     engine: str = "pinocchio",
     joint_limits: str = "refuse",
 ) -> Trajectory:

@@ -35,16 +35,23 @@ import time
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypeAlias, cast
+from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeAlias, TypedDict, cast
 
 import numpy as np
 
 from ..errors import ConfigurationError, MeshcatUnavailable, NotSelfContained, PidPbcError
 
 if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
+    import types
 
-    from ..protocols import TrajectoryLike
+    import pinocchio as pin
+    from IPython.display import HTML
+    from meshcat.animation import Animation
+    from meshcat.visualizer import Visualizer
+    from numpy.typing import ArrayLike
+    from pinocchio.visualize import MeshcatVisualizer
+
+    from ..protocols import FloatArray, TrajectoryLike
     from ..robot import Robot
 
 __all__ = [
@@ -71,7 +78,7 @@ def _quiet_imports() -> Iterator[None]:
         yield
 
 
-def _meshcat() -> Any:
+def _meshcat() -> types.ModuleType:
     try:
         with _quiet_imports():
             import meshcat
@@ -81,7 +88,7 @@ def _meshcat() -> Any:
     return meshcat
 
 
-def _visualizer_class() -> Any:
+def _visualizer_class() -> type[MeshcatVisualizer]:
     _meshcat()
     try:
         with _quiet_imports():
@@ -114,6 +121,13 @@ class _Node:
             yield from child.walk()
 
 
+class _Command(Protocol):
+    """A MeshCat command (``meshcat.commands.SetObject``...)."""
+
+    def lower(self) -> dict[str, Any]:  # the message, a msgpack-able dict of any values
+        ...
+
+
 class _RecordingWindow:
     """Stands in for ``meshcat.visualizer.ViewerWindow`` without a server.
 
@@ -128,7 +142,7 @@ class _RecordingWindow:
     def __init__(self) -> None:
         self.tree = _Node()
 
-    def send(self, command: Any) -> None:
+    def send(self, command: _Command) -> None:
         import umsgpack
 
         data = command.lower()
@@ -171,7 +185,7 @@ class _RecordingWindow:
     def get_scene(self) -> str:
         return _page(self.commands())
 
-    def get_image(self) -> Any:
+    def get_image(self) -> NoReturn:
         raise PidPbcError("capturing an image needs a browser connected to a live viewer")
 
     def open(self) -> _RecordingWindow:
@@ -185,8 +199,9 @@ class _RecordingWindow:
 
 
 def _viewer_js() -> str:
-    meshcat = _meshcat()
-    path = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
+    package_file = _meshcat().__file__
+    assert package_file is not None  # a regular package, not a namespace one
+    path = os.path.join(os.path.dirname(package_file), "viewer", "dist", "main.min.js")
     with open(path, encoding="utf-8") as f:
         js = f.read()
     # An inline <script> ends at the first "</script"; MeshCat's bundle has none, but guard.
@@ -310,7 +325,7 @@ class CameraView:
         if self.fov_deg is not None:
             object.__setattr__(self, "fov_deg", float(self.fov_deg))
 
-    def apply(self, vis: Any) -> None:
+    def apply(self, vis: Visualizer) -> None:
         """Point MeshCat's default camera of ``vis`` (a ``meshcat.Visualizer``) this way.
 
         MeshCat's mouse controls orbit about, and its camera looks at, the world origin,
@@ -333,13 +348,25 @@ class CameraView:
             camera.set_property("fov", self.fov_deg)
 
 
+class _CameraPlacement(TypedDict):
+    target: tuple[float, float, float]
+    position: tuple[float, float, float]
+
+
+class CameraDict(_CameraPlacement, total=False):
+    """A camera as a dict: ``target`` and ``position`` [m], optionally ``fov_deg`` [deg]
+    (the fields of :class:`CameraView`)."""
+
+    fov_deg: float | None
+
+
 #: What the ``camera`` argument accepts: ``"auto"`` (or ``None``: :func:`fit_camera`),
 #: ``"default"`` (or ``False``: MeshCat's own), a :class:`CameraView`, or a dict with
 #: ``target``, ``position`` [m] and optionally ``fov_deg`` [deg].
-CameraSpec: TypeAlias = "CameraView | dict[str, Any] | str | bool | None"
+CameraSpec: TypeAlias = "CameraView | CameraDict | str | bool | None"
 
 
-def _local_box(geometry_object: Any) -> np.ndarray | None:
+def _local_box(geometry_object: pin.GeometryObject) -> FloatArray | None:
     """The 8 corners (8, 3) [m] of a geometry's bounding box in its own frame, scaled."""
     geom = geometry_object.geometry
     try:
@@ -358,8 +385,8 @@ def _local_box(geometry_object: Any) -> np.ndarray | None:
 
 
 def _motion_boxes(
-    robot: Robot, qs: np.ndarray, max_frames: int = 200
-) -> tuple[tuple[np.ndarray, np.ndarray] | None, tuple[np.ndarray, np.ndarray] | None]:
+    robot: Robot, qs: FloatArray, max_frames: int = 200
+) -> tuple[tuple[FloatArray, FloatArray] | None, tuple[FloatArray, FloatArray] | None]:
     """World bounding boxes (lo, hi) [m] of the moving and of the static visuals over qs."""
     import pinocchio as pin
 
@@ -370,8 +397,8 @@ def _motion_boxes(
     step = max(1, int(math.ceil(len(qs) / max_frames)))
     sample = list(qs[::step]) + [qs[-1]]
     boxes = [_local_box(g) for g in gmodel.geometryObjects]
-    moving: list[np.ndarray] = []
-    static: list[np.ndarray] = []
+    moving: list[FloatArray] = []
+    static: list[FloatArray] = []
     for q in sample:
         pin.forwardKinematics(model, data, robot.configuration(q))
         pin.updateGeometryPlacements(model, data, gmodel, gdata)
@@ -383,7 +410,7 @@ def _motion_boxes(
             world = corners @ np.asarray(M.rotation).T + np.asarray(M.translation)
             (moving if g.parentJoint != 0 else static).append(world)
 
-    def bounds(points: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+    def bounds(points: list[FloatArray]) -> tuple[FloatArray, FloatArray] | None:
         if not points:
             return None
         pts = np.concatenate(points)
@@ -392,7 +419,7 @@ def _motion_boxes(
     return bounds(moving), bounds(static)
 
 
-def _joint_axes(robot: Robot, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
+def _joint_axes(robot: Robot, q: FloatArray) -> list[tuple[str, FloatArray]]:
     """(kind, unit world axis) of each joint at q: rotation axis or sliding direction."""
     import pinocchio as pin
 
@@ -408,7 +435,7 @@ def _joint_axes(robot: Robot, q: np.ndarray) -> list[tuple[str, np.ndarray]]:
     return axes
 
 
-def _view_axis(robot: Robot, qs: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> str:
+def _view_axis(robot: Robot, qs: FloatArray, lo: FloatArray, hi: FloatArray) -> str:
     """The horizontal world axis, x or y, to look along so that the motion is seen flat.
 
     Revolute axes along it and sliding directions across it count for it; when that does
@@ -522,7 +549,7 @@ def _samples(
     t: ArrayLike | None,
     fps: float,
     rate: float,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[FloatArray, FloatArray]:
     """Frame times on the simulation clock [s] and configurations (K, n), ``fps`` per second
     of playback (so one frame per ``rate / fps`` seconds of simulated time)."""
     if not (fps > 0 and math.isfinite(fps)):
@@ -555,7 +582,9 @@ def _samples(
     return frame_t, frame_q
 
 
-def _load(robot: Robot, vis: Any, camera: CameraView | None, grid: bool) -> Any:
+def _load(
+    robot: Robot, vis: Visualizer, camera: CameraView | None, grid: bool
+) -> MeshcatVisualizer:
     """A Pinocchio MeshcatVisualizer of ``robot`` drawing into the meshcat Visualizer ``vis``."""
     cls = _visualizer_class()
     viz = cls(robot.model, None, robot.visual_model)
@@ -566,13 +595,13 @@ def _load(robot: Robot, vis: Any, camera: CameraView | None, grid: bool) -> Any:
     return viz
 
 
-def _scene_options(vis: Any, camera: CameraView | None, grid: bool) -> None:
+def _scene_options(vis: Visualizer, camera: CameraView | None, grid: bool) -> None:
     if camera is not None:
         camera.apply(vis)
     vis["/Grid"].set_property("visible", bool(grid))
 
 
-def _camera(robot: Robot, qs: np.ndarray, camera: CameraSpec) -> CameraView | None:
+def _camera(robot: Robot, qs: FloatArray, camera: CameraSpec) -> CameraView | None:
     if camera is None or camera == "auto":
         return fit_camera(robot, qs)
     if camera is False or camera == "default":
@@ -644,8 +673,13 @@ def _seek_js(seconds: float, keep_playing: bool) -> str:
 
 
 def _animation(
-    meshcat: Any, robot: Robot, viz: Any, vis: Any, frame_q: np.ndarray, fps: float
-) -> Any:
+    meshcat: types.ModuleType,
+    robot: Robot,
+    viz: MeshcatVisualizer,
+    vis: Visualizer,
+    frame_q: FloatArray,
+    fps: float,
+) -> Animation:
     """A ``meshcat.animation.Animation`` with one keyframe per row of frame_q.
 
     Keys are rigid placements (position, quaternion) of each visual; mesh scales stay those
@@ -743,7 +777,7 @@ def embed(
     *,
     height: int = 420,
     **kwargs: Any,
-) -> Any:
+) -> HTML:
     """The page of :func:`static_html` in an ``<iframe srcdoc>``, for a notebook cell.
 
     Unlike :func:`play` it needs no server, so it also shows in a notebook executed
@@ -783,7 +817,7 @@ def play(
     q: ArrayLike | None = None,
     *,
     t: ArrayLike | None = None,
-    viewer: Any = None,
+    viewer: Visualizer | MeshcatVisualizer | None = None,
     rate: float = 1.0,
     fps: float = 30.0,
     camera: CameraSpec = "auto",
@@ -792,7 +826,7 @@ def play(
     repeat: int = 1,
     grid: bool = False,
     robot: Robot | None = None,
-) -> Any:
+) -> MeshcatVisualizer:
     """Play a trajectory (or show a robot pose) live in a MeshCat viewer.
 
     Frames are time-stamped on the simulation clock and shown at wall-clock time

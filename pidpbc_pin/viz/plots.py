@@ -38,8 +38,11 @@ from ..errors import ConfigurationError
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure, FigureBase, SubFigure
+    from numpy.typing import NDArray
 
-    from ..protocols import TrajectoryLike
+    from ..analysis.basin import BasinMap
+    from ..analysis.region import RegionEstimate
+    from ..protocols import FloatArray, IntArray, TrajectoryLike
     from ..robot import Robot
 
 __all__ = [
@@ -124,7 +127,7 @@ class _Layout:
         return self.kinds[i] in _ANGULAR
 
 
-def _array(traj: TrajectoryLike, field: str, ndim: int) -> np.ndarray | None:
+def _array(traj: TrajectoryLike, field: str, ndim: int) -> FloatArray | None:
     value = getattr(traj, field, None)
     if value is None:
         return None
@@ -141,7 +144,7 @@ def _array(traj: TrajectoryLike, field: str, ndim: int) -> np.ndarray | None:
     return arr
 
 
-def _required(traj: TrajectoryLike, field: str, ndim: int) -> np.ndarray:
+def _required(traj: TrajectoryLike, field: str, ndim: int) -> FloatArray:
     """``_array`` of a field the plot cannot do without."""
     arr = _array(traj, field, ndim)
     if arr is None:
@@ -270,7 +273,7 @@ def _items(
     return [_Item(tr, lb, c) for tr, lb, c in zip(trajs, names, colors, strict=False)], layout
 
 
-def _switch_indices(traj: TrajectoryLike) -> np.ndarray:
+def _switch_indices(traj: TrajectoryLike) -> IntArray:
     """Indices k such that the set point changes between samples k and k+1."""
     q_star = _array(traj, "q_star", 2)
     if q_star is None or q_star.shape[0] < 2:
@@ -280,7 +283,7 @@ def _switch_indices(traj: TrajectoryLike) -> np.ndarray:
 
 def _draw_setpoints(ax: Axes, items: list[_Item], i: int, scale: float) -> None:
     """Dashed step lines of q*_i(t); one black line when every trajectory shares it."""
-    stars: list[tuple[_Item, np.ndarray]] = []
+    stars: list[tuple[_Item, FloatArray]] = []
     for it in items:
         qs = _array(it.traj, "q_star", 2)
         if qs is not None:
@@ -378,7 +381,7 @@ def _draw_velocities(
     return list(axes)
 
 
-def _gain_series(traj: TrajectoryLike, m: int) -> tuple[np.ndarray, str]:
+def _gain_series(traj: TrajectoryLike, m: int) -> tuple[FloatArray, str]:
     """K(q_u(t)) for m = 1, det K(q_u(t)) for m > 1, with its axis label."""
     K = getattr(traj, "K", None)
     if m == 1 and K is not None:
@@ -456,13 +459,13 @@ def _draw_input(fig: FigureBase, items: list[_Item], layout: _Layout, show_tau: 
 class _Rise:
     """Where a signal that must not increase does, beyond a tolerance."""
 
-    indices: np.ndarray  # k such that x[k+1] - x[k] > tolerance (within a set-point segment)
+    indices: IntArray  # k such that x[k+1] - x[k] > tolerance (within a set-point segment)
     max_rise: float
     t_max: float | None
     tolerance: float
 
 
-def _rises(t: np.ndarray, x: np.ndarray, switches: np.ndarray, rtol: float, atol: float) -> _Rise:
+def _rises(t: FloatArray, x: FloatArray, switches: IntArray, rtol: float, atol: float) -> _Rise:
     """Steps x[k] -> x[k+1] that increase by more than ``atol + rtol * max|x|``.
 
     Steps across a set-point switch are skipped: H_d and U are functions of q* and jump there.
@@ -481,7 +484,7 @@ def _rises(t: np.ndarray, x: np.ndarray, switches: np.ndarray, rtol: float, atol
     return _Rise(rising, float(dx[k]), float(t[k + 1]), tol)
 
 
-def _controller_lyapunov(traj: TrajectoryLike) -> np.ndarray | None:
+def _controller_lyapunov(traj: TrajectoryLike) -> FloatArray | None:
     """V(q, qdot) of the set point in force at each sample, from the controller's own
     ``lyapunov(q, v)`` (e.g. the LQR's quadratic one), for a trajectory without H_d and U;
     ``None`` when the controller has none."""
@@ -500,7 +503,7 @@ def _controller_lyapunov(traj: TrajectoryLike) -> np.ndarray | None:
     return out
 
 
-def _lyapunov_series(traj: TrajectoryLike) -> list[tuple[str, np.ndarray, str, str]]:
+def _lyapunov_series(traj: TrajectoryLike) -> list[tuple[str, FloatArray, str, str]]:
     """(field, values, line style, symbol) of the Lyapunov-type signals of a trajectory:
     H_d and U of the PID-PBC, else V of the controller's ``lyapunov``."""
     out = []
@@ -847,7 +850,7 @@ def save_figure(
     return path
 
 
-def _check_dpi(dpi: Any) -> float:
+def _check_dpi(dpi: object) -> float:
     if isinstance(dpi, bool) or not isinstance(dpi, (int, float, np.integer, np.floating)):
         raise ConfigurationError(f"dpi must be a positive number, got {type(dpi).__name__} {dpi!r}")
     if not 1 <= dpi <= 10_000:  # also refuses NaN
@@ -865,7 +868,7 @@ _BASIN_STYLE = {
 _OTHER_COLOURS = ("tab:blue", "tab:purple", "tab:brown", "tab:gray")
 
 
-def _check_basin(basin: Any, what: str) -> None:
+def _check_basin(basin: object, what: str) -> None:
     from ..analysis.basin import BasinMap
 
     if not isinstance(basin, BasinMap):
@@ -880,7 +883,9 @@ def _check_basin(basin: Any, what: str) -> None:
         )
 
 
-def _region_slice(region: Any, basin: Any, resolution: int) -> tuple[list[np.ndarray], Any]:
+def _region_slice(
+    region: RegionEstimate, basin: BasinMap, resolution: int
+) -> tuple[list[FloatArray], NDArray[np.bool_]]:
     """The at-rest slice of a RegionEstimate over the span of the map's axes (the other
     coordinates at q*): the axis values and the membership (bool array)."""
     names = list(basin.coordinate_names)
@@ -897,7 +902,12 @@ def _region_slice(region: Any, basin: Any, resolution: int) -> tuple[list[np.nda
 
 
 def _draw_basin_2d(
-    ax: Any, basin: Any, others: Sequence[Any], labels: list[str], region: Any, resolution: int
+    ax: Axes,
+    basin: BasinMap,
+    others: Sequence[BasinMap],
+    labels: list[str],
+    region: RegionEstimate | None,
+    resolution: int,
 ) -> None:
     X, Y = basin.values
     grid = basin.grid()
@@ -942,7 +952,12 @@ def _draw_basin_2d(
 
 
 def _draw_basin_1d(
-    ax: Any, basin: Any, others: Sequence[Any], labels: list[str], region: Any, resolution: int
+    ax: Axes,
+    basin: BasinMap,
+    others: Sequence[BasinMap],
+    labels: list[str],
+    region: RegionEstimate | None,
+    resolution: int,
 ) -> None:
     from ..analysis.basin import BASIN_OUTCOMES
 
@@ -980,13 +995,13 @@ def _draw_basin_1d(
 
 
 def plot_basin(
-    basin: Any,
-    region: Any = None,
-    others: Sequence[Any] = (),
+    basin: BasinMap,
+    region: RegionEstimate | None = None,
+    others: Sequence[BasinMap] = (),
     labels: Sequence[str] | None = None,
-    ax: Any = None,
+    ax: Axes | None = None,
     resolution: int = 25,
-) -> Any:
+) -> Figure | SubFigure:
     """Draw a :class:`~pidpbc_pin.analysis.basin.BasinMap`, with a certified region and
     other controllers' maps on the same axes.
 
@@ -1007,7 +1022,7 @@ def plot_basin(
         resolution: points per axis of the region's slice, 2 to 400.
 
     Returns:
-        The Figure.
+        The Figure (the one holding ``ax`` when it is given, which may be a SubFigure).
 
     Raises:
         ConfigurationError: not a BasinMap, maps over other coordinates, a bad region,
