@@ -50,6 +50,8 @@ if TYPE_CHECKING:
 
     import yourdfpy
     from _typeshed import DataclassInstance
+
+    from .protocols import FloatArray
 else:
     yourdfpy = LazyModule("yourdfpy")
 
@@ -335,7 +337,7 @@ _ACTUATED_EFFORT = 1000.0  # [N] or [N m]; informative only, Pinocchio does not 
 _VELOCITY_LIMIT = 100.0  # [m/s] or [rad/s]; informative only
 
 
-def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> np.ndarray:
+def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> FloatArray:
     """Homogeneous 4x4 transform from a translation and roll-pitch-yaw angles [m, rad]."""
     T = np.eye(4)
     if rpy is not None:
@@ -358,7 +360,13 @@ def _material(color: str) -> yourdfpy.Material:
     return yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color])))
 
 
-def _box(name: str, size: Sequence[float], color: str, xyz=(0.0, 0.0, 0.0), rpy=None):
+def _box(
+    name: str,
+    size: Sequence[float],
+    color: str,
+    xyz: Sequence[float] = (0.0, 0.0, 0.0),
+    rpy: Sequence[float] | None = None,
+) -> yourdfpy.Visual:
     return yourdfpy.Visual(
         name=name,
         origin=_pose(xyz, rpy),
@@ -367,7 +375,14 @@ def _box(name: str, size: Sequence[float], color: str, xyz=(0.0, 0.0, 0.0), rpy=
     )
 
 
-def _cylinder(name: str, radius: float, length: float, color: str, xyz=(0.0, 0.0, 0.0), rpy=None):
+def _cylinder(
+    name: str,
+    radius: float,
+    length: float,
+    color: str,
+    xyz: Sequence[float] = (0.0, 0.0, 0.0),
+    rpy: Sequence[float] | None = None,
+) -> yourdfpy.Visual:
     """A cylinder visual; URDF cylinders lie along the z axis of their frame."""
     return yourdfpy.Visual(
         name=name,
@@ -379,7 +394,9 @@ def _cylinder(name: str, radius: float, length: float, color: str, xyz=(0.0, 0.0
     )
 
 
-def _sphere(name: str, radius: float, color: str, xyz=(0.0, 0.0, 0.0)):
+def _sphere(
+    name: str, radius: float, color: str, xyz: Sequence[float] = (0.0, 0.0, 0.0)
+) -> yourdfpy.Visual:
     return yourdfpy.Visual(
         name=name,
         origin=_pose(xyz),
@@ -489,7 +506,7 @@ def _to_xml(
 
 
 # ---------------------------------------------------------------------------- builders
-def _build_cart_pole(p: CartPoleParams):
+def _build_cart_pole(p: CartPoleParams) -> tuple[yourdfpy.Robot, list[str]]:
     L = p.length
     links = [
         yourdfpy.Link(
@@ -533,7 +550,7 @@ def _build_cart_pole(p: CartPoleParams):
     return yourdfpy.Robot(name="cart_pole", links=links, joints=joints), ["cart"]
 
 
-def _build_cart_pendulum_incline(p: CartPendulumInclineParams):
+def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy.Robot, list[str]]:
     # Cart position x_c = q_a d with d = (cos psi, 0, -sin psi): down the slope as q_a grows,
     # so the cart's potential is -M_c g sin(psi) q_a. Pendulum frame not rotated, axis +y:
     # bob at x_c + h n + l (sin q_u, 0, cos q_u), n = (sin psi, 0, cos psi) the slope normal;
@@ -599,7 +616,9 @@ def _build_cart_pendulum_incline(p: CartPendulumInclineParams):
     return yourdfpy.Robot(name="cart_pendulum_incline", links=links, joints=joints), ["cart"]
 
 
-def _build_inertia_wheel_pendulum(p: InertiaWheelPendulumParams):
+def _build_inertia_wheel_pendulum(
+    p: InertiaWheelPendulumParams,
+) -> tuple[yourdfpy.Robot, list[str]]:
     L, e, rw = p.pendulum_length, p.wheel_com_offset, p.wheel_radius
     I1, I2 = p.pendulum_inertia, p.wheel_inertia
     links = [
@@ -645,7 +664,7 @@ def _build_inertia_wheel_pendulum(p: InertiaWheelPendulumParams):
     return yourdfpy.Robot(name="inertia_wheel_pendulum", links=links, joints=joints), ["wheel"]
 
 
-def _build_overhead_crane(p: OverheadCraneParams):
+def _build_overhead_crane(p: OverheadCraneParams) -> tuple[yourdfpy.Robot, list[str]]:
     L, r, H = p.rope_length, p.rail_half_length, p.hoist_height
     Ib = p.payload_inertia
     half_pi = math.pi / 2
@@ -721,7 +740,9 @@ def _build_overhead_crane(p: OverheadCraneParams):
     return robot, ["bridge", "trolley"]
 
 
-def _build_spherical_pendulum_puck(p: SphericalPendulumPuckParams):
+def _build_spherical_pendulum_puck(
+    p: SphericalPendulumPuckParams,
+) -> tuple[yourdfpy.Robot, list[str]]:
     L, r, h = p.length, p.travel_half_length, p.pivot_height
     Ib = p.bob_inertia
     half_pi = math.pi / 2
@@ -785,7 +806,7 @@ def _build_spherical_pendulum_puck(p: SphericalPendulumPuckParams):
     return robot, ["puck_x", "puck_y"]
 
 
-def _build_two_mass_spring(p: TwoMassSpringParams):
+def _build_two_mass_spring(p: TwoMassSpringParams) -> tuple[yourdfpy.Robot, list[str]]:
     r, d = p.travel_half_length, p.spacing
     links = [
         yourdfpy.Link(

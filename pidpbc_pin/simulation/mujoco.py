@@ -49,13 +49,26 @@ import time
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, SupportsFloat, cast
 
 import numpy as np
 
 from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
 from .closed_loop import ClosedLoop, NonFinite, Stop
 from .sampled import _Ticker, _ticks
+
+if TYPE_CHECKING:
+    import types
+    from collections.abc import Callable, Iterable, Sequence
+
+    import mujoco
+    from numpy.typing import ArrayLike
+
+    from ..protocols import FloatArray
+    from ..robot import Robot
+    from .options import Options
+    from .protocol import Controller
+    from .trajectory import Trajectory
 
 __all__ = ["MeshWarning", "MujocoPlant", "run_mujoco", "simulate_mujoco"]
 
@@ -67,7 +80,7 @@ _COMPILER = (
 )
 
 
-def _import_mujoco() -> Any:
+def _import_mujoco() -> types.ModuleType:
     try:
         import mujoco
     except ImportError as exc:
@@ -107,7 +120,7 @@ def _resolve_mesh(filename: str, dirs: tuple[str, ...]) -> str | None:
     return None
 
 
-def _inertia_tensor(el: ET.Element) -> np.ndarray:
+def _inertia_tensor(el: ET.Element) -> FloatArray:
     g = {k: float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
     return np.array(
         [
@@ -167,7 +180,7 @@ def _drop_missing_meshes(root: ET.Element, dirs: tuple[str, ...]) -> list[tuple[
     return dropped
 
 
-def _prepare_urdf(robot: Any, min_mass: float, min_inertia: float, limits: bool) -> _Prepared:
+def _prepare_urdf(robot: Robot, min_mass: float, min_inertia: float, limits: bool) -> _Prepared:
     """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
     (and without joint ranges unless ``limits``)."""
     xml = robot.urdf_xml
@@ -202,7 +215,7 @@ def _prepare_urdf(robot: Any, min_mass: float, min_inertia: float, limits: bool)
     return _Prepared(ET.tostring(root, encoding="unicode"), tuple(adjusted), tuple(dropped))
 
 
-def _compile(mujoco: Any, prepared: _Prepared, source: str | None) -> Any:
+def _compile(mujoco: types.ModuleType, prepared: _Prepared, source: str | None) -> mujoco.MjModel:
     try:
         return mujoco.MjModel.from_xml_string(prepared.xml)
     except ValueError as exc:
@@ -242,7 +255,7 @@ class MujocoPlant:
 
     def __init__(
         self,
-        robot: Any,
+        robot: Robot,
         timestep: float = 1e-3,
         *,
         integrator: str = "RK4",
@@ -343,20 +356,20 @@ class MujocoPlant:
         return float(self.data.time)
 
     @property
-    def q(self) -> np.ndarray:
+    def q(self) -> FloatArray:
         """Configuration (n,) in the order ``robot.coordinate_names`` [m] or [rad]."""
         return self.data.qpos[self.qpos_index]
 
     @property
-    def v(self) -> np.ndarray:
+    def v(self) -> FloatArray:
         """Velocity (n,) [m/s] or [rad/s]."""
         return self.data.qvel[self.dof_index]
 
-    def state(self) -> tuple[np.ndarray, np.ndarray]:
+    def state(self) -> tuple[FloatArray, FloatArray]:
         """(q, v), each (n,), in the paper's order."""
         return self.q, self.v
 
-    def reset(self, q: Any, v: Any = None) -> None:
+    def reset(self, q: ArrayLike, v: ArrayLike | None = None) -> None:
         """Set the state to (q, v) (v = 0 by default), time 0, no applied force."""
         n = self.robot.n
         q = _vector(q, n, "q", self.robot.coordinate_names)
@@ -367,13 +380,13 @@ class MujocoPlant:
         d.qvel[self.dof_index] = v
         mj.mj_forward(self.model, d)
 
-    def set_torque(self, tau: Any) -> None:
+    def set_torque(self, tau: ArrayLike) -> None:
         """Apply the actuated forces tau (m,) [N] or [N m] as generalised forces."""
         d = self.data
         d.qfrc_applied[:] = 0.0
         d.qfrc_applied[self.actuated_dof] = tau
 
-    def step(self, tau: Any, dt: float | None = None) -> None:
+    def step(self, tau: ArrayLike, dt: float | None = None) -> None:
         """Advance by dt [s] (default one physics step) with tau (m,) held constant.
 
         dt must be a whole number of physics steps (``timestep``).
@@ -395,7 +408,7 @@ class MujocoPlant:
         return int(k)
 
     # ------------------------------------------------------------------ dynamics terms
-    def _at(self, q: Any, v: Any, tau: Any = None) -> None:
+    def _at(self, q: ArrayLike, v: ArrayLike | None, tau: ArrayLike | None = None) -> None:
         n = self.robot.n
         d = self.data
         d.qpos[self.qpos_index] = _vector(q, n, "q", self.robot.coordinate_names)
@@ -405,14 +418,14 @@ class MujocoPlant:
         self.set_torque(np.zeros(self.robot.m) if tau is None else tau)
         self.mj.mj_forward(self.model, d)
 
-    def mass_matrix(self, q: Any) -> np.ndarray:
+    def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """MuJoCo's M(q) (n, n) in the paper's order (``mj_fullM``); changes ``data``."""
         self._at(q, None)
         self.mj.mj_fullM(self.model, self.data, self._full)
         idx = self.dof_index
         return self._full[np.ix_(idx, idx)].copy()
 
-    def bias_forces(self, q: Any, v: Any) -> np.ndarray:
+    def bias_forces(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """:math:`C(q,\\dot q)\\dot q + \\nabla V(q)` (n,): MuJoCo's ``qfrc_bias`` (Coriolis,
         centrifugal, gravity) minus its joint-spring force ``qfrc_spring`` (URDF damping, a
         separate force ``qfrc_damper``, is not part of it)."""
@@ -420,15 +433,15 @@ class MujocoPlant:
         d = self.data
         return (d.qfrc_bias - d.qfrc_spring)[self.dof_index].copy()
 
-    def forward_dynamics(self, q: Any, v: Any, tau: Any) -> np.ndarray:
+    def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """:math:`\\ddot q` (n,) with actuated forces tau (m,), MuJoCo's ``qacc``."""
         self._at(q, v, _vector(tau, self.robot.m, "tau", self.robot.actuated_joints))
         return self.data.qacc[self.dof_index].copy()
 
 
-def _positive(x: Any, what: str) -> float:
+def _positive(x: object, what: str) -> float:
     try:
-        val = float(x)
+        val = float(cast("SupportsFloat", x))  # anything else raises TypeError
     except (TypeError, ValueError) as exc:
         raise ConfigurationError(f"{what} must be a number, got {x!r}") from exc
     if not (math.isfinite(val) and val > 0):
@@ -436,7 +449,7 @@ def _positive(x: Any, what: str) -> float:
     return val
 
 
-def _vector(x: Any, size: int, what: str, names: Any = ()) -> np.ndarray:
+def _vector(x: ArrayLike, size: int, what: str, names: Sequence[str] = ()) -> FloatArray:
     arr = np.asarray(x, dtype=float)
     if arr.ndim == 0 and size == 1:
         arr = arr.reshape(1)
@@ -451,7 +464,7 @@ def _vector(x: Any, size: int, what: str, names: Any = ()) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- the loop
 class _Stopped(Exception):
-    def __init__(self, stop: Any) -> None:
+    def __init__(self, stop: Stop) -> None:
         super().__init__(stop.status)
         self.stop = stop
 
@@ -464,12 +477,14 @@ class _MujocoRun:
     instants comes from ``mj_step``.
     """
 
-    def __init__(self, loop: Any, plant: MujocoPlant, report: Any) -> None:
+    def __init__(
+        self, loop: ClosedLoop, plant: MujocoPlant, report: Callable[[float], None] | None
+    ) -> None:
         self.loop, self.plant, self.report = loop, plant, report
         self.ticker = _Ticker(loop)
         self.h = plant.timestep
         self.i = 0  # physics steps taken
-        self.qdd: list[np.ndarray] = []
+        self.qdd: list[FloatArray] = []
         p = loop.plant  # the engine's Plant: saturation and disturbance
         self.d_fun = p.disturbance_function
         self.d_const = p.disturbance_constant
@@ -492,7 +507,7 @@ class _MujocoRun:
         self.applied = tau if self.d_const is None else tau + self.d_const
         plant.data.qfrc_applied[plant.actuated_dof] = self.applied
 
-    def advance(self, t: float, x: np.ndarray) -> None:
+    def advance(self, t: float, x: FloatArray) -> None:
         """Step MuJoCo to time t, read the state into x, stop the run if it must."""
         k = self.index(t) - self.i
         plant = self.plant
@@ -513,7 +528,7 @@ class _MujocoRun:
         if self.report is not None:
             self.report(t)
 
-    def check(self, t: float, x: np.ndarray) -> None:
+    def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
         the engine's ticker, at the ticks where the law is evaluated)."""
         loop, n = self.loop, self.loop.n
@@ -525,20 +540,20 @@ class _MujocoRun:
             if float(np.max(np.abs(xs))) >= bound:
                 raise _Stopped(Stop("diverged", t, x.copy(), ""))
 
-    def record(self, t: float, x: np.ndarray) -> None:
+    def record(self, t: float, x: FloatArray) -> None:
         plant = self.plant
         plant.mj.mj_forward(plant.model, plant.data)  # qacc under the applied force
         self.loop.record(t, x)
         self.qdd.append(plant.data.qacc[plant.dof_index].copy())
 
-    def tick(self, t: float, x: np.ndarray) -> None:
+    def tick(self, t: float, x: FloatArray) -> None:
         try:
             self.ticker.tick(t, x)
         except NonFinite as exc:
             raise _Stopped(Stop(exc.status, exc.t, exc.x, exc.what)) from exc
         self.apply()
 
-    def run(self) -> Any:
+    def run(self) -> Stop | None:
         """Run every segment; returns the engine's ``Stop`` or None."""
         loop = self.loop
         o = loop.opts
@@ -567,7 +582,7 @@ class _MujocoRun:
         return None
 
 
-def run_mujoco(o: Any) -> Any:
+def run_mujoco(o: Options) -> Trajectory:
     """``simulate(..., engine="mujoco")``: the sampled-data closed loop on MuJoCo.
 
     ``o`` are the engine's validated options (:class:`~pidpbc_pin.simulation.options.Options`).
@@ -617,7 +632,9 @@ def run_mujoco(o: Any) -> Any:
     return _result(loop, run, status, message, wall)
 
 
-def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float) -> Any:
+def _result(
+    loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float
+) -> Trajectory:
     """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
     from .assemble import assemble
 
@@ -642,16 +659,16 @@ def _result(loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: 
 
 
 def simulate_mujoco(
-    ctrl: Any,
-    q0: Any,
-    v0: Any = None,
+    ctrl: Controller,
+    q0: ArrayLike,
+    v0: ArrayLike | None = None,
     t_final: float = 10.0,
-    setpoints: Any = (),
+    setpoints: Iterable[tuple[float, ArrayLike]] | None = (),
     *,
     control_period: float = 1e-3,
     substeps: int = 1,
     **options: Any,
-) -> Any:
+) -> Trajectory:
     """Closed loop of a protocol controller and the robot's URDF simulated by MuJoCo.
 
     ``simulate(ctrl, q0, v0, t_final, setpoints, control_period=T, engine="mujoco",

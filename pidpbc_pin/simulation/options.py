@@ -11,14 +11,21 @@ and what is accepted. Limits that keep a run from hanging on a typo:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence, Sized
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol, SupportsFloat, TypedDict, cast
 
 import numpy as np
 
 from ..errors import ConfigurationError, SimulationError
 from .protocol import check_controller
+
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ..protocols import FloatArray
+    from ..robot import Robot
+    from .protocol import Controller, SupportsForms, SupportsSetpoints
 
 __all__ = ["MAX_SAMPLES", "MAX_TICKS", "METHODS", "MIN_PERIOD", "Options", "make_options"]
 
@@ -43,14 +50,16 @@ class Options:
     continuous controller.
     """
 
+    # Controllers (protocol.Controller); typed Any because the loop reads their optional
+    # members (stop_margin, diagnostics, state_jump...) where it has checked for them
     ctrl: Any
     controllers: tuple[Any, ...]
     bounds: tuple[float, ...]
-    q0: np.ndarray
-    v0: np.ndarray
-    xi0: np.ndarray
+    q0: FloatArray
+    v0: FloatArray
+    xi0: FloatArray
     t_final: float
-    grid: np.ndarray
+    grid: FloatArray
     period: float
     method: str
     rtol: float
@@ -61,12 +70,12 @@ class Options:
     max_steps: int | None
     record_dissipation: bool
     progress: Callable[[float, float], None] | None
-    plant: Any
+    plant: Robot
     damping: bool
-    disturbance: Any
-    noise_std: np.ndarray | None
+    disturbance: FloatArray | Callable[[float], ArrayLike] | None
+    noise_std: FloatArray | None
     seed: int | None
-    torque_limits: np.ndarray | None
+    torque_limits: FloatArray | None
     engine: str
 
     @property
@@ -78,25 +87,25 @@ class Options:
         return self.period if self.period > 0 else None
 
 
-def fmt(x: Any) -> str:
+def fmt(x: ArrayLike) -> str:
     """A vector as text, 6 significant digits."""
     return np.array2string(np.asarray(x), precision=6, separator=", ", max_line_width=200)
 
 
-def shown(value: Any, width: int = 60) -> str:
+def shown(value: object, width: int = 60) -> str:
     """``repr(value)`` cut to ``width`` characters (a 10**400 is 401 digits)."""
     text = repr(value)
     return text if len(text) <= width else f"{text[: width - 5]}...{text[-2:]}"
 
 
-def number(name: str, value: Any, unit: str = "") -> float:
+def number(name: str, value: object, unit: str = "") -> float:
     """A real number (not a bool, not a string) that fits a float64, else ConfigurationError
     naming ``name``."""
     u = f" {unit}" if unit else ""
     if isinstance(value, (bool, np.bool_, str, bytes)):
         raise ConfigurationError(f"{name} must be a number{u}, got {shown(value)}")
     try:
-        return float(value)
+        return float(cast(SupportsFloat, value))  # anything else raises TypeError
     except OverflowError as exc:
         raise ConfigurationError(
             f"{name} = {shown(value)} overflows a float64 (|x| < 1.8e308){u}"
@@ -105,7 +114,7 @@ def number(name: str, value: Any, unit: str = "") -> float:
         raise ConfigurationError(f"{name} must be a number{u}, got {shown(value)}") from exc
 
 
-def vector(x: Any, size: int, what: str, names: Sequence[str] | None = None) -> np.ndarray:
+def vector(x: object, size: int, what: str, names: Sequence[str] | None = None) -> FloatArray:
     """A finite float64 vector of length ``size`` (a copy), else ConfigurationError."""
     items = list(x) if isinstance(x, (list, tuple)) else []
     if (
@@ -132,7 +141,7 @@ def vector(x: Any, size: int, what: str, names: Sequence[str] | None = None) -> 
     return arr.copy()
 
 
-def _integer(name: str, value: Any, low: int, high: float, accepted: str = "") -> int:
+def _integer(name: str, value: object, low: int, high: float, accepted: str = "") -> int:
     """An integer (an int, or a float with an integer value) in [low, high]; ``accepted``
     replaces "an integer in [low, high]" in the message."""
     accepted = accepted or f"an integer in [{low}, {high}]"
@@ -150,7 +159,7 @@ def _integer(name: str, value: Any, low: int, high: float, accepted: str = "") -
     return int(value)
 
 
-def _positive(name: str, value: Any, unit: str = "") -> float:
+def _positive(name: str, value: object, unit: str = "") -> float:
     val = number(name, value, unit)
     if not (math.isfinite(val) and val > 0):
         raise ConfigurationError(
@@ -159,7 +168,9 @@ def _positive(name: str, value: Any, unit: str = "") -> float:
     return val
 
 
-def _time_options(t_final: Any, control_period: Any, max_step: Any) -> tuple[float, float, float]:
+def _time_options(
+    t_final: object, control_period: object, max_step: object
+) -> tuple[float, float, float]:
     tf = number("t_final", t_final, "[s]")
     if not (math.isfinite(tf) and tf > 0):
         raise ConfigurationError(f"t_final must be finite and > 0 [s], got {t_final!r}")
@@ -186,7 +197,7 @@ def _time_options(t_final: Any, control_period: Any, max_step: Any) -> tuple[flo
     return tf, period, step
 
 
-def _grid(t_eval: Any, n_out: Any, t_final: float) -> np.ndarray:
+def _grid(t_eval: object, n_out: object, t_final: float) -> FloatArray:
     if t_eval is None:
         count = _integer("n_out", n_out, 2, MAX_SAMPLES)
         return np.linspace(0.0, t_final, count)
@@ -215,15 +226,15 @@ def _grid(t_eval: Any, n_out: Any, t_final: float) -> np.ndarray:
     return grid
 
 
-def _ndim(x: Any) -> int:
+def _ndim(x: object) -> int:
     """Dimensions of ``x`` as an array; -1 for a ragged nesting."""
     try:
-        return int(np.ndim(x))
+        return int(np.ndim(cast("ArrayLike", x)))  # anything is 0-d at least
     except ValueError:
         return -1
 
 
-def _setpoint_items(setpoints: Any) -> list[Any]:
+def _setpoint_items(setpoints: object) -> list[object]:
     """The set-point changes as a list; ``None`` means none."""
     if setpoints is None:
         return []
@@ -235,15 +246,17 @@ def _setpoint_items(setpoints: Any) -> list[Any]:
     return list(setpoints)
 
 
-def _schedule(ctrl: Any, setpoints: Any, t_final: float) -> list[tuple[float, Any]]:
+def _schedule(
+    ctrl: Controller, setpoints: object, t_final: float
+) -> list[tuple[float, FloatArray]]:
     robot = ctrl.robot
     n, m, s = robot.n, robot.m, robot.s
     names = tuple(robot.coordinate_names)
-    schedule: list[tuple[float, np.ndarray]] = []
+    schedule: list[tuple[float, FloatArray]] = []
     for i, item in enumerate(_setpoint_items(setpoints)):
         try:
-            ts, qs = item
-            ts = number(f"setpoints[{i}] time", ts, "[s]")
+            t_given, qs = cast("tuple[object, ArrayLike]", item)  # else TypeError, ValueError
+            ts = number(f"setpoints[{i}] time", t_given, "[s]")
         except (TypeError, ValueError) as exc:
             raise ConfigurationError(
                 f"setpoints[{i}] must be a pair (time [s], q_star), got {shown(item)}"
@@ -259,10 +272,9 @@ def _schedule(ctrl: Any, setpoints: Any, t_final: float) -> list[tuple[float, An
             )
         prev = schedule[-1][1] if schedule else np.asarray(ctrl.q_star, dtype=float)
         label = f"setpoints[{i}] q_star"
-        if m != n and _ndim(qs) == 1 and len(qs) == m:  # q_a* only: q_u* is kept
+        if m != n and _ndim(qs) == 1 and len(cast("Sized", qs)) == m:  # q_a* only: q_u* kept
             qs = np.concatenate([prev[:s], vector(qs, m, label)])
-        qs = vector(qs, n, label, names)
-        schedule.append((ts, qs))
+        schedule.append((ts, vector(qs, n, label, names)))
     if schedule and not callable(getattr(ctrl, "with_setpoint", None)):
         raise ConfigurationError(
             f"setpoints need a controller with with_setpoint(q_star) and state_jump(new, xi); "
@@ -271,11 +283,14 @@ def _schedule(ctrl: Any, setpoints: Any, t_final: float) -> list[tuple[float, An
     return schedule
 
 
-def _controllers(ctrl: Any, schedule: list[tuple[float, Any]]) -> tuple[Any, ...]:
+def _controllers(
+    ctrl: Controller, schedule: list[tuple[float, FloatArray]]
+) -> tuple[Controller, ...]:
     out = [ctrl]
     for i, (ts, qs) in enumerate(schedule):
         try:
-            out.append(out[-1].with_setpoint(qs))
+            # _schedule checked that the controller has with_setpoint
+            out.append(cast("SupportsSetpoints", out[-1]).with_setpoint(qs))
         except Exception as exc:
             raise SimulationError(
                 f"setpoints[{i}] (t = {ts:g} s): q_star = {fmt(qs)} cannot be assigned: {exc}"
@@ -283,7 +298,7 @@ def _controllers(ctrl: Any, schedule: list[tuple[float, Any]]) -> tuple[Any, ...
     return tuple(out)
 
 
-def _with_form(ctrl: Any, form: Any) -> Any:
+def _with_form(ctrl: Controller, form: object) -> Controller:
     if form is None:
         return ctrl
     if form not in ("integrator", "static"):
@@ -294,17 +309,29 @@ def _with_form(ctrl: Any, form: Any) -> Any:
         raise ConfigurationError(
             f"form={form!r} needs a controller with with_form(form); {type(ctrl).__name__} has none"
         )
-    return ctrl.with_form(form)
+    return cast("SupportsForms", ctrl).with_form(form)
+
+
+class _InitialParts(Protocol):
+    """A controller whose ``initial_state`` takes the parts of xi by name (PID-PBC: z1, z2)."""
+
+    def initial_state(self, q0: FloatArray, v0: FloatArray, **parts: FloatArray) -> ArrayLike: ...
 
 
 def _initial_state(
-    ctrl: Any, q0: np.ndarray, v0: np.ndarray, xi0: Any, z1_0: Any, z2_0: Any
-) -> np.ndarray:
+    ctrl: Controller,
+    q0: FloatArray,
+    v0: FloatArray,
+    xi0: ArrayLike | None,
+    z1_0: ArrayLike | None,
+    z2_0: ArrayLike | None,
+) -> FloatArray:
     k = int(ctrl.state_size)
     if xi0 is not None:
         if z1_0 is not None or z2_0 is not None:
             raise ConfigurationError("give either xi0 or z1_0 / z2_0, not both")
         return vector(np.atleast_1d(xi0) if k else np.asarray(xi0, float).reshape(-1), k, "xi0")
+    xi: ArrayLike
     if z1_0 is None and z2_0 is None:
         xi = ctrl.initial_state(q0, v0)
     else:
@@ -319,44 +346,62 @@ def _initial_state(
             if val is not None
         }
         try:
-            xi = ctrl.initial_state(q0, v0, **parts)
+            xi = cast("_InitialParts", ctrl).initial_state(q0, v0, **parts)
         except TypeError as exc:
             raise ConfigurationError(
                 f"z1_0 / z2_0 need a controller whose initial_state accepts z1=, z2= "
                 f"(PID-PBC); {type(ctrl).__name__} does not: pass xi0 instead ({exc})"
             ) from exc
-    xi = np.asarray(xi, dtype=float).reshape(-1)
-    if xi.shape != (k,) or not np.all(np.isfinite(xi)):
+    arr = np.asarray(xi, dtype=float).reshape(-1)
+    if arr.shape != (k,) or not np.all(np.isfinite(arr)):
         raise ConfigurationError(
-            f"{type(ctrl).__name__}.initial_state returned {fmt(xi)}; expected {k} finite "
+            f"{type(ctrl).__name__}.initial_state returned {fmt(arr)}; expected {k} finite "
             "numbers (state_size)"
         )
-    return xi.copy()
+    return arr.copy()
+
+
+class _Scalars(TypedDict):
+    method: str
+    rtol: float
+    atol: float
+    det_threshold: float
+    max_state_norm: float
+    max_steps: int | None
 
 
 def _scalar_options(
-    method: Any, rtol: Any, atol: Any, det_threshold: Any, max_state_norm: Any, max_steps: Any
-) -> dict[str, Any]:
+    method: str,
+    rtol: object,
+    atol: object,
+    det_threshold: object,
+    max_state_norm: object,
+    max_steps: object,
+) -> _Scalars:
     if method not in METHODS:
         raise ConfigurationError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
-    out: dict[str, Any] = {"method": method}
-    out["rtol"] = _positive("rtol", rtol)
-    out["atol"] = _positive("atol", atol)
+    tol_r = _positive("rtol", rtol)
+    tol_a = _positive("atol", atol)
     thr = number("det_threshold", det_threshold)
     if not (math.isfinite(thr) and 0 <= thr < 1):
         raise ConfigurationError(f"det_threshold must be in [0, 1), got {det_threshold!r}")
-    out["det_threshold"] = thr
     bound = number("max_state_norm", max_state_norm)
     if not bound > 0:
         raise ConfigurationError(f"max_state_norm must be > 0, got {max_state_norm!r}")
-    out["max_state_norm"] = bound
+    steps = None
     if max_steps is not None:
-        max_steps = _integer("max_steps", max_steps, 1, math.inf, "a positive integer or None")
-    out["max_steps"] = max_steps
-    return out
+        steps = _integer("max_steps", max_steps, 1, math.inf, "a positive integer or None")
+    return {
+        "method": method,
+        "rtol": tol_r,
+        "atol": tol_a,
+        "det_threshold": thr,
+        "max_state_norm": bound,
+        "max_steps": steps,
+    }
 
 
-def _flag(name: str, value: Any) -> bool:
+def _flag(name: str, value: object) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ConfigurationError(f"{name} must be True or False, got {value!r}")
     return bool(value)
@@ -367,7 +412,11 @@ JOINT_LIMIT_MODES = ("refuse", "warn", "ignore")
 
 
 def _check_joint_limits(
-    robot: Any, q0: np.ndarray, q_star: Any, schedule: list[tuple[float, Any]], mode: Any
+    robot: Robot,
+    q0: FloatArray,
+    q_star: ArrayLike,
+    schedule: list[tuple[float, FloatArray]],
+    mode: object,
 ) -> None:
     """q0, the controller's q* and every set point inside the URDF position limits
     (``Robot.position_limits``).
@@ -409,7 +458,12 @@ def _check_joint_limits(
 
 
 def make_options(
-    ctrl: Any, q0: Any, v0: Any, t_final: Any, setpoints: Any, kw: dict[str, Any]
+    ctrl: Controller,
+    q0: object,
+    v0: object,
+    t_final: object,
+    setpoints: object,
+    kw: dict[str, Any],
 ) -> Options:
     """Validate the arguments of :func:`~pidpbc_pin.simulate` (``kw``: its keywords)."""
     from .plant import plant_options

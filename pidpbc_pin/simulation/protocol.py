@@ -26,14 +26,15 @@ is missing.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 
 from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
-    from ..protocols import RobotLike
+    from ..protocols import FloatArray
+    from ..robot import Robot
 
 __all__ = [
     "REQUIRED_MEMBERS",
@@ -68,21 +69,21 @@ class Controller(Protocol):
         state_size: size of the controller state xi (0 for a static feedback).
     """
 
-    q_star: np.ndarray
+    q_star: FloatArray
 
     @property
-    def robot(self) -> RobotLike: ...
+    def robot(self) -> Robot: ...
 
     @property
     def state_size(self) -> int: ...
 
-    def initial_state(self, q0: np.ndarray, v0: np.ndarray) -> np.ndarray:
+    def initial_state(self, q0: FloatArray, v0: FloatArray) -> FloatArray:
         """xi(0), (state_size,), for a run starting at (q0, v0)."""
         ...
 
     def control(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self, q: FloatArray, v: FloatArray, xi: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
         """(tau (m,) [N] or [N m], dxi/dt (state_size,)) at the measured state (q, v) and xi.
 
         Raise a :class:`~pidpbc_pin.PidPbcError` (e.g. ``GainError``) where the law is not
@@ -101,18 +102,18 @@ class SupportsStop(Protocol):
 
     stop_status: str
 
-    def stop_margin(self, q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> float: ...
+    def stop_margin(self, q: FloatArray, v: FloatArray, xi: FloatArray) -> float: ...
 
 
 @runtime_checkable
 class SupportsSetpoints(Protocol):
     """Optional: set-point schedules ``simulate(..., setpoints=[(t, q_star), ...])``."""
 
-    def with_setpoint(self, q_star: np.ndarray) -> Controller:
+    def with_setpoint(self, q_star: FloatArray) -> Controller:
         """The same controller regulating to another equilibrium (validated)."""
         ...
 
-    def state_jump(self, new: Controller, xi: np.ndarray) -> np.ndarray:
+    def state_jump(self, new: Controller, xi: FloatArray) -> FloatArray:
         """The controller state right after switching from ``self`` to ``new``."""
         ...
 
@@ -127,8 +128,8 @@ class SupportsUncheckedControl(Protocol):
     """
 
     def control_unchecked(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]: ...
+        self, q: FloatArray, v: FloatArray, xi: FloatArray
+    ) -> tuple[FloatArray, FloatArray]: ...
 
 
 @runtime_checkable
@@ -141,8 +142,8 @@ class SupportsSampledData(Protocol):
     """
 
     def sampled_update(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, period: float, memory: Any
-    ) -> tuple[np.ndarray, np.ndarray, Any]:
+        self, q: FloatArray, v: FloatArray, xi: FloatArray, period: float, memory: Any
+    ) -> tuple[FloatArray, FloatArray, Any]:
         """(tau_k, xi_k, memory_k) at a tick from the measurement (q, v), the state xi_{k-1}
         held since the previous tick and the previous ``memory`` (``None`` at the first)."""
         ...
@@ -165,18 +166,18 @@ class SupportsDiagnostics(Protocol):
 
     def diagnostics(
         self,
-        q: np.ndarray,
-        v: np.ndarray,
-        xi: np.ndarray,
-        tau: np.ndarray,
-        aux: np.ndarray | None,
+        q: FloatArray,
+        v: FloatArray,
+        xi: FloatArray,
+        tau: FloatArray,
+        aux: FloatArray | None,
         period: float,
-    ) -> dict[str, np.ndarray]:
+    ) -> dict[str, FloatArray]:
         """Signals at the samples (rows); ``period`` is the control period (0: continuous)."""
         ...
 
     def dissipation_rate(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, xi_dot: np.ndarray
+        self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray
     ) -> float:
         """The rate integrated by ``simulate(..., record_dissipation=True)``."""
         ...
@@ -191,7 +192,7 @@ class SupportsForms(Protocol):
     def with_form(self, form: str) -> Controller: ...
 
 
-def check_controller(ctrl: Any, what: str = "ctrl") -> None:
+def check_controller(ctrl: object, what: str = "ctrl") -> None:
     """Raise :class:`~pidpbc_pin.ConfigurationError` naming each missing required member.
 
     Checks presence and that ``initial_state`` and ``control`` are callable, ``state_size``
@@ -212,10 +213,10 @@ def check_controller(ctrl: Any, what: str = "ctrl") -> None:
             raise ConfigurationError(
                 f"{what}.{name} is not callable; expected {REQUIRED_MEMBERS[name]}"
             )
-    size = ctrl.state_size
+    size = cast("Controller", ctrl).state_size
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 0:
         raise ConfigurationError(f"{what}.state_size must be an integer >= 0, got {size!r}")
-    robot = ctrl.robot
+    robot = cast("Controller", ctrl).robot
     for name in ("n", "s", "m", "coordinate_names"):
         if not hasattr(robot, name):
             raise ConfigurationError(

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -22,13 +22,19 @@ from ..errors import GainError, PidPbcError
 from .closed_loop import ClosedLoop, NonFinite, Stop, finite
 from .options import fmt
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ..protocols import FloatArray
+    from .protocol import Controller
+
 __all__ = ["MAX_FIXED_STEP", "run_sampled"]
 
 #: Largest step [s] of the fixed-step integration between ticks.
 MAX_FIXED_STEP = 1e-3
 
 
-def _ticks(ta: float, tb: float, T: float, grid: np.ndarray) -> list[float]:
+def _ticks(ta: float, tb: float, T: float, grid: FloatArray) -> list[float]:
     """Tick instants k T in [ta, tb), snapped to ta or to an output time they are meant to
     coincide with (3 * 0.05 = 0.15000000000000002 in floating point)."""
     tol = 1e-9 * T
@@ -54,10 +60,12 @@ class _Ticker:
         self.noise = o.noise_std
         self.rng = None if self.noise is None else np.random.default_rng(o.seed)
         self.stepper: _FixedStep | None = None  # told the held torque at each tick
-        self._update_of: Any = None  # the controller whose update call is cached
-        self._update: Any = None
+        self._update_of: object = None  # the controller whose update call is cached
+        # sampled_update(q, v, xi, period, memory) -> (tau, xi, memory); memory is the
+        # controller's own (any value)
+        self._update: Callable[..., tuple[ArrayLike, ArrayLike, Any]] | None = None
 
-    def measure(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def measure(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self.loop.n
         q, v = x[:n].copy(), x[n : 2 * n].copy()
         if self.rng is not None:
@@ -67,7 +75,7 @@ class _Ticker:
             v += e[n:]
         return q, v
 
-    def update(self, c: Any, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def update(self, c: Controller, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
         loop = self.loop
         if c is not self._update_of:
             # the measured (q, v) are fresh finite float64 copies: the unchecked update applies
@@ -85,7 +93,7 @@ class _Ticker:
         loop.memory = np.asarray(rate, dtype=float).reshape(-1)
         return np.asarray(tau, dtype=float), xi
 
-    def tick(self, t: float, x: np.ndarray) -> None:
+    def tick(self, t: float, x: FloatArray) -> None:
         loop = self.loop
         q, v = self.measure(x)
         try:
@@ -127,11 +135,11 @@ class _FixedStep:
         self.events = [loop.norm_event]  # the stop margin is checked at the ticks
         self.budget = np.inf if o.max_steps is None else o.max_steps
         self.max_steps = o.max_steps
-        self.fast: Callable[[np.ndarray, float], np.ndarray] | None = None
-        self._force: np.ndarray | None = None
-        self._last_event: tuple[np.ndarray, list[float]] | None = None
+        self.fast: Callable[[FloatArray, float], FloatArray] | None = None
+        self._force: FloatArray | None = None
+        self._last_event: tuple[FloatArray, list[float]] | None = None
         self._fast_plain = self._fast_applies()
-        self._norm: tuple[np.ndarray, float] | None = None  # (x, max |x|) of the last step
+        self._norm: tuple[FloatArray, float] | None = None  # (x, max |x|) of the last step
         self._gen = np.zeros(loop.n)
 
     def _fast_applies(self) -> bool:
@@ -146,7 +154,7 @@ class _FixedStep:
             and loop.dim == 2 * loop.n
         )
 
-    def hold(self, tau: np.ndarray) -> None:
+    def hold(self, tau: FloatArray) -> None:
         """The torque held over the next tick: with a constant generalised force over the
         tick (no damping, no time-varying disturbance) the RK4 step calls ``pin.aba``
         directly in Pinocchio's joint order, bit for bit the step of the general vector
@@ -162,7 +170,7 @@ class _FixedStep:
         if self.fast is None:
             self.fast = self._make_fast()
 
-    def _make_fast(self) -> Callable[[np.ndarray, float], np.ndarray]:
+    def _make_fast(self) -> Callable[[FloatArray, float], FloatArray]:
         from .. import _kernels
 
         if _kernels.torque_exact_compiled is not None:
@@ -172,7 +180,7 @@ class _FixedStep:
         inv, idx = p.permutation if p.permutation is not None else (None, None)
         aba, stepper = pin.aba, self
 
-        def fast(x: np.ndarray, h: float) -> np.ndarray:
+        def fast(x: FloatArray, h: float) -> FloatArray:
             force = stepper._force
             q, v = (x[:n], x[n:]) if inv is None else (x[:n][inv], x[n:][inv])
             hh, h6 = 0.5 * h, h / 6.0
@@ -191,7 +199,7 @@ class _FixedStep:
 
         return fast
 
-    def _make_fast_compiled(self) -> Callable[[np.ndarray, float], np.ndarray]:
+    def _make_fast_compiled(self) -> Callable[[FloatArray, float], FloatArray]:
         """The same step with its arithmetic in :mod:`pidpbc_pin._kernels_numba`."""
         from .._kernels_numba import rk4_finish, rk4_gather, rk4_stage
 
@@ -202,7 +210,7 @@ class _FixedStep:
         q, v, q2, v2, q3, v3, q4, v4 = (np.empty(n) for _ in range(8))
         a1, a2, a3 = np.empty(n), np.empty(n), np.empty(n)
 
-        def fast(x: np.ndarray, h: float) -> np.ndarray:
+        def fast(x: FloatArray, h: float) -> FloatArray:
             force = stepper._force
             rk4_gather(x, inv, q, v)
             hh = 0.5 * h
@@ -220,7 +228,7 @@ class _FixedStep:
 
         return fast
 
-    def step(self, t: float, x: np.ndarray, h: float) -> np.ndarray:
+    def step(self, t: float, x: FloatArray, h: float) -> FloatArray:
         """One RK4 step of length h from (t, x)."""
         if self.fast is not None:
             xb = self.fast(x, h)
@@ -229,7 +237,7 @@ class _FixedStep:
             # a non-finite step: redo it on the general vector field, which names the cause
         return self._step(t, x, h)
 
-    def _step(self, t: float, x: np.ndarray, h: float) -> np.ndarray:
+    def _step(self, t: float, x: FloatArray, h: float) -> FloatArray:
         f = self.loop.rhs
         k1 = f(t, x)
         k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
@@ -237,7 +245,7 @@ class _FixedStep:
         k4 = f(t + h, x + h * k3)
         return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
 
-    def _event(self, ta: float, xa: np.ndarray, tb: float, xb: np.ndarray) -> Stop | None:
+    def _event(self, ta: float, xa: FloatArray, tb: float, xb: FloatArray) -> Stop | None:
         stop = None
         last = self._last_event  # the values at the end of the previous step, if it is xa
         g_a = last[1] if last is not None and last[0] is xa else [ev(ta, xa) for ev in self.events]
@@ -251,7 +259,7 @@ class _FixedStep:
             if ga > 0 and gb <= 0:
                 from scipy.optimize import brentq
 
-                def g(tt: float, ev: Any = ev) -> float:
+                def g(tt: float, ev: Callable[[float, FloatArray], float] = ev) -> float:
                     return ev(tt, self.step(ta, xa, tt - ta))
 
                 root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=4e-16))
@@ -259,15 +267,15 @@ class _FixedStep:
                     stop = Stop("diverged", root, self.step(ta, xa, root - ta), "")
         return stop
 
-    def _failed(self, ta: float, xa: np.ndarray) -> Stop:
+    def _failed(self, ta: float, xa: FloatArray) -> Stop:
         mon = self.loop.monitor
         bad_x = mon.bad_x if mon.bad_x is not None else xa
         what = mon.bad_what or "the integrated state"
         return Stop(mon.bad_status, mon.bad_t, bad_x, what, ta, xa.copy())
 
     def integrate(
-        self, t0: float, x: np.ndarray, t1: float, t_out: np.ndarray
-    ) -> tuple[Stop | None, np.ndarray]:
+        self, t0: float, x: FloatArray, t1: float, t_out: FloatArray
+    ) -> tuple[Stop | None, FloatArray]:
         """From t0 to t1 (one tick interval), emitting the samples t_out in (t0, t1)."""
         n_steps = max(1, math.ceil((t1 - t0) / self.h - 1e-9))
         h = (t1 - t0) / n_steps
@@ -302,7 +310,7 @@ class _FixedStep:
 
 def run_sampled(
     loop: ClosedLoop, report: Callable[[float], None] | None
-) -> tuple[Stop | None, np.ndarray]:
+) -> tuple[Stop | None, FloatArray]:
     """Integrate the sampled-data closed loop; returns (stop or None, final state)."""
     o = loop.opts
     x = loop.initial_state()
