@@ -267,15 +267,15 @@ def _ratio(num: FloatArray, den: FloatArray) -> FloatArray:
 def _sample(
     robot: Robot, Q: FloatArray, ell: FloatArray
 ) -> tuple[
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray | None,
-    np.ndarray | None,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
-    np.ndarray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray | None,
+    FloatArray | None,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
 ]:
     """Pinocchio's quantities on a chunk of samples Q (B, n), checked finite: M, the squared
     scaled norms of dM/dq_k (actuated k) and dm_aa/dq_k, the A6 slices of dM/dq (s > 1,
