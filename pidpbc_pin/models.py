@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, TypedDict
+from typing import TYPE_CHECKING, Any, Protocol, TypeAlias, TypedDict
 
 import numpy as np
 from lxml import etree
@@ -49,7 +49,6 @@ if TYPE_CHECKING:
     from importlib.abc import Traversable
 
     import yourdfpy
-    from _typeshed import DataclassInstance
 
     from .protocols import FloatArray
 else:
@@ -479,7 +478,7 @@ def _to_xml(
     robot: yourdfpy.Robot,
     transmissions: Sequence[yourdfpy.Transmission],
     model: str,
-    params: DataclassInstance,
+    params: ModelParams,
     extras: Mapping[str, str],
 ) -> str:
     """Write the URDF with yourdfpy's writer, add transmissions and a header comment."""
@@ -856,6 +855,13 @@ def _build_two_mass_spring(p: TwoMassSpringParams) -> tuple[yourdfpy.Robot, list
 
 
 # ---------------------------------------------------------------------------- registry
+#: The parameter dataclass of one of the bundled models.
+ModelParams: TypeAlias = (
+    "CartPoleParams | CartPendulumInclineParams | InertiaWheelPendulumParams "
+    "| OverheadCraneParams | SphericalPendulumPuckParams | TwoMassSpringParams"
+)
+
+
 class _RobotOptions(TypedDict, total=False):
     """What URDF cannot carry: keyword arguments of :meth:`Robot.from_urdf`."""
 
@@ -892,7 +898,7 @@ class ModelSpec:
     """
 
     name: str
-    params_type: type[DataclassInstance]
+    params_type: type[ModelParams]
     build: Callable[[Any], tuple[yourdfpy.Robot, list[str]]]
     options: Callable[[Any], _RobotOptions]
     summary: str
@@ -901,7 +907,7 @@ class ModelSpec:
     def parameter_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in fields(self.params_type))
 
-    def parameters(self, overrides: Mapping[str, float] | None = None) -> DataclassInstance:
+    def parameters(self, overrides: Mapping[str, float] | None = None) -> ModelParams:
         """The parameter dataclass with ``overrides`` applied, each checked."""
         overrides = dict(overrides or {})
         valid = self.parameter_names
@@ -928,7 +934,7 @@ class ModelSpec:
             values[key] = x
         return self.params_type(**values)
 
-    def urdf(self, params: DataclassInstance) -> str:
+    def urdf(self, params: ModelParams) -> str:
         """URDF XML of the model for a parameter dataclass."""
         robot, actuated = self.build(params)
         opts = self.options(params)
