@@ -34,7 +34,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, fields
 from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeAlias, TypedDict
 
 import numpy as np
 from lxml import etree
@@ -49,6 +49,8 @@ if TYPE_CHECKING:
     from importlib.abc import Traversable
 
     import yourdfpy
+
+    from .protocols import FloatArray
 else:
     yourdfpy = LazyModule("yourdfpy")
 
@@ -334,7 +336,7 @@ _ACTUATED_EFFORT = 1000.0  # [N] or [N m]; informative only, Pinocchio does not 
 _VELOCITY_LIMIT = 100.0  # [m/s] or [rad/s]; informative only
 
 
-def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> np.ndarray:
+def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> FloatArray:
     """Homogeneous 4x4 transform from a translation and roll-pitch-yaw angles [m, rad]."""
     T = np.eye(4)
     if rpy is not None:
@@ -357,7 +359,13 @@ def _material(color: str) -> yourdfpy.Material:
     return yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color])))
 
 
-def _box(name: str, size: Sequence[float], color: str, xyz=(0.0, 0.0, 0.0), rpy=None):
+def _box(
+    name: str,
+    size: Sequence[float],
+    color: str,
+    xyz: Sequence[float] = (0.0, 0.0, 0.0),
+    rpy: Sequence[float] | None = None,
+) -> yourdfpy.Visual:
     return yourdfpy.Visual(
         name=name,
         origin=_pose(xyz, rpy),
@@ -366,7 +374,14 @@ def _box(name: str, size: Sequence[float], color: str, xyz=(0.0, 0.0, 0.0), rpy=
     )
 
 
-def _cylinder(name: str, radius: float, length: float, color: str, xyz=(0.0, 0.0, 0.0), rpy=None):
+def _cylinder(
+    name: str,
+    radius: float,
+    length: float,
+    color: str,
+    xyz: Sequence[float] = (0.0, 0.0, 0.0),
+    rpy: Sequence[float] | None = None,
+) -> yourdfpy.Visual:
     """A cylinder visual; URDF cylinders lie along the z axis of their frame."""
     return yourdfpy.Visual(
         name=name,
@@ -378,7 +393,9 @@ def _cylinder(name: str, radius: float, length: float, color: str, xyz=(0.0, 0.0
     )
 
 
-def _sphere(name: str, radius: float, color: str, xyz=(0.0, 0.0, 0.0)):
+def _sphere(
+    name: str, radius: float, color: str, xyz: Sequence[float] = (0.0, 0.0, 0.0)
+) -> yourdfpy.Visual:
     return yourdfpy.Visual(
         name=name,
         origin=_pose(xyz),
@@ -461,8 +478,8 @@ def _to_xml(
     robot: yourdfpy.Robot,
     transmissions: Sequence[yourdfpy.Transmission],
     model: str,
-    params: Any,
-    extras: Mapping[str, Any],
+    params: ModelParams,
+    extras: Mapping[str, str],
 ) -> str:
     """Write the URDF with yourdfpy's writer, add transmissions and a header comment."""
     urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
@@ -488,7 +505,7 @@ def _to_xml(
 
 
 # ---------------------------------------------------------------------------- builders
-def _build_cart_pole(p: CartPoleParams):
+def _build_cart_pole(p: CartPoleParams) -> tuple[yourdfpy.Robot, list[str]]:
     L = p.length
     links = [
         yourdfpy.Link(
@@ -532,7 +549,7 @@ def _build_cart_pole(p: CartPoleParams):
     return yourdfpy.Robot(name="cart_pole", links=links, joints=joints), ["cart"]
 
 
-def _build_cart_pendulum_incline(p: CartPendulumInclineParams):
+def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy.Robot, list[str]]:
     # Cart position x_c = q_a d with d = (cos psi, 0, -sin psi): down the slope as q_a grows,
     # so the cart's potential is -M_c g sin(psi) q_a. Pendulum frame not rotated, axis +y:
     # bob at x_c + h n + l (sin q_u, 0, cos q_u), n = (sin psi, 0, cos psi) the slope normal;
@@ -598,7 +615,9 @@ def _build_cart_pendulum_incline(p: CartPendulumInclineParams):
     return yourdfpy.Robot(name="cart_pendulum_incline", links=links, joints=joints), ["cart"]
 
 
-def _build_inertia_wheel_pendulum(p: InertiaWheelPendulumParams):
+def _build_inertia_wheel_pendulum(
+    p: InertiaWheelPendulumParams,
+) -> tuple[yourdfpy.Robot, list[str]]:
     L, e, rw = p.pendulum_length, p.wheel_com_offset, p.wheel_radius
     I1, I2 = p.pendulum_inertia, p.wheel_inertia
     links = [
@@ -644,7 +663,7 @@ def _build_inertia_wheel_pendulum(p: InertiaWheelPendulumParams):
     return yourdfpy.Robot(name="inertia_wheel_pendulum", links=links, joints=joints), ["wheel"]
 
 
-def _build_overhead_crane(p: OverheadCraneParams):
+def _build_overhead_crane(p: OverheadCraneParams) -> tuple[yourdfpy.Robot, list[str]]:
     L, r, H = p.rope_length, p.rail_half_length, p.hoist_height
     Ib = p.payload_inertia
     half_pi = math.pi / 2
@@ -720,7 +739,9 @@ def _build_overhead_crane(p: OverheadCraneParams):
     return robot, ["bridge", "trolley"]
 
 
-def _build_spherical_pendulum_puck(p: SphericalPendulumPuckParams):
+def _build_spherical_pendulum_puck(
+    p: SphericalPendulumPuckParams,
+) -> tuple[yourdfpy.Robot, list[str]]:
     L, r, h = p.length, p.travel_half_length, p.pivot_height
     Ib = p.bob_inertia
     half_pi = math.pi / 2
@@ -784,7 +805,7 @@ def _build_spherical_pendulum_puck(p: SphericalPendulumPuckParams):
     return robot, ["puck_x", "puck_y"]
 
 
-def _build_two_mass_spring(p: TwoMassSpringParams):
+def _build_two_mass_spring(p: TwoMassSpringParams) -> tuple[yourdfpy.Robot, list[str]]:
     r, d = p.travel_half_length, p.spacing
     links = [
         yourdfpy.Link(
@@ -834,11 +855,30 @@ def _build_two_mass_spring(p: TwoMassSpringParams):
 
 
 # ---------------------------------------------------------------------------- registry
-def _gravity_option(p: Any) -> dict[str, Any]:
+#: The parameter dataclass of one of the bundled models.
+ModelParams: TypeAlias = (
+    "CartPoleParams | CartPendulumInclineParams | InertiaWheelPendulumParams "
+    "| OverheadCraneParams | SphericalPendulumPuckParams | TwoMassSpringParams"
+)
+
+
+class _RobotOptions(TypedDict, total=False):
+    """What URDF cannot carry: keyword arguments of :meth:`Robot.from_urdf`."""
+
+    gravity: tuple[float, float, float]
+    springs: dict[str, float]
+
+
+class _WithGravity(Protocol):
+    @property
+    def gravity(self) -> float: ...
+
+
+def _gravity_option(p: _WithGravity) -> _RobotOptions:
     return {"gravity": (0.0, 0.0, -float(p.gravity))}
 
 
-def _two_mass_options(p: TwoMassSpringParams) -> dict[str, Any]:
+def _two_mass_options(p: TwoMassSpringParams) -> _RobotOptions:
     springs = {"spring": float(p.stiffness)}
     if p.base_stiffness:
         springs["mass1"] = float(p.base_stiffness)
@@ -858,16 +898,16 @@ class ModelSpec:
     """
 
     name: str
-    params_type: type
+    params_type: type[ModelParams]
     build: Callable[[Any], tuple[yourdfpy.Robot, list[str]]]
-    options: Callable[[Any], dict[str, Any]]
+    options: Callable[[Any], _RobotOptions]
     summary: str
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in fields(self.params_type))
 
-    def parameters(self, overrides: Mapping[str, Any] | None = None) -> Any:
+    def parameters(self, overrides: Mapping[str, float] | None = None) -> ModelParams:
         """The parameter dataclass with ``overrides`` applied, each checked."""
         overrides = dict(overrides or {})
         valid = self.parameter_names
@@ -894,11 +934,11 @@ class ModelSpec:
             values[key] = x
         return self.params_type(**values)
 
-    def urdf(self, params: Any) -> str:
+    def urdf(self, params: ModelParams) -> str:
         """URDF XML of the model for a parameter dataclass."""
         robot, actuated = self.build(params)
         opts = self.options(params)
-        extras: dict[str, Any] = {"actuated joints (transmissions)": ", ".join(actuated)}
+        extras = {"actuated joints (transmissions)": ", ".join(actuated)}
         if "springs" in opts:
             extras["joint springs, not expressible in URDF (joint: stiffness)"] = ", ".join(
                 f"{j}: {k!r}" for j, k in opts["springs"].items()
@@ -969,7 +1009,7 @@ def bundled_models() -> tuple[str, ...]:
     return tuple(MODELS)
 
 
-def _generate(name: str, params: Mapping[str, Any]) -> str:
+def _generate(name: str, params: Mapping[str, float]) -> str:
     spec = _spec(name)
     return spec.urdf(spec.parameters(params))
 
