@@ -107,6 +107,7 @@ if TYPE_CHECKING:
     from .controller import PIDPBC, GainReport, Gains
     from .discrete import DiscretePIDPBC
     from .models import bundled_models, load_model
+    from .reports import Result
     from .scenarios import SEC_6_2, Scenario
     from .simulation import Controller, LimitReport, Trajectory, simulate
 

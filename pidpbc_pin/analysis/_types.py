@@ -11,15 +11,12 @@ from typing import TypeAlias
 import numpy as np
 from numpy.typing import ArrayLike
 
+from ..protocols import DomainLike  # one alias of the configuration box as given
+
 __all__ = ["Box", "DomainLike", "GridLike", "NoiseLike"]
 
 #: A validated configuration box (lower, upper): two read-only float64 arrays (n,) [rad]/[m].
 Box: TypeAlias = "tuple[np.ndarray, np.ndarray]"
-
-#: A configuration box [rad]/[m] as given: ``None`` (the robot's default domain), a dict
-#: ``{joint: (lower, upper)}`` overriding it for some joints, or a pair (lower, upper) of
-#: arrays (n,) (see :func:`pidpbc_pin.validation.domain`).
-DomainLike: TypeAlias = "Mapping[str, Sequence[float]] | Sequence[ArrayLike] | None"
 
 #: The initial configurations of a basin map [rad]/[m]: ``{joint: values}`` over one or two
 #: coordinates (the others at q*), or an (N, n) array of configurations.

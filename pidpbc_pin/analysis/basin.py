@@ -36,7 +36,7 @@ from ._types import GridLike
 if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.axes import Axes
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure, SubFigure
     from numpy.typing import ArrayLike
 
     from ..simulation import Controller
@@ -278,7 +278,7 @@ class BasinMap(Result):
         labels: Sequence[str] | None = None,
         ax: Axes | None = None,
         resolution: int = 25,
-    ) -> Figure:
+    ) -> Figure | SubFigure:
         """The map drawn with matplotlib (see :func:`pidpbc_pin.viz.plots.plot_basin`)."""
         from ..viz.plots import plot_basin
 

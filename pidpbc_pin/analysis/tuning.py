@@ -281,7 +281,7 @@ class TuningResult(Result):
 
 
 def _gains_repr(g: Gains) -> str:
-    def fmt(x: GainValue) -> str:
+    def fmt(x: ArrayLike) -> str:
         a = np.asarray(x, dtype=float)
         if a.ndim == 0:
             return f"{float(a):.4g}"
