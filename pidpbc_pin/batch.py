@@ -20,12 +20,14 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 
 from __future__ import annotations
 
+import hashlib
 import html
 import inspect
 import math
 import os
 import pickle
 import sys
+import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -365,7 +367,7 @@ class BatchResult:
 
 # ---------------------------------------------------------------------------- the workers
 class _Row(NamedTuple):
-    """What a worker sends back for one run (a few hundred bytes without the trajectory)."""
+    """The summary of one run, as a worker makes it."""
 
     run: int
     status: str
@@ -379,6 +381,41 @@ class _Row(NamedTuple):
     wall_time: float = float("nan")
     cpu_time: float = float("nan")
     trajectory: Trajectory | None = None
+
+
+class _Rows(NamedTuple):
+    """What a worker sends back for one task: its runs' summary rows as columns.
+
+    ``values`` holds, per run, ``final_error`` (n), ``peak_torque`` (m), then ``error_norm``,
+    ``settling_time``, ``t_end``, ``wall_time`` and ``cpu_time``: one float64 buffer a task,
+    so that a row costs its message and about 100 bytes, whatever n and m.
+    """
+
+    run: np.ndarray
+    status: tuple[str, ...]
+    message: tuple[str, ...]
+    values: np.ndarray
+    nfev: np.ndarray
+    trajectories: tuple[Trajectory | None, ...] | None = None
+
+
+_SCALARS = ("error_norm", "settling_time", "t_end", "wall_time", "cpu_time")
+
+
+def _pack(rows: Sequence[_Row], n: int, m: int, keep: bool) -> _Rows:
+    values = np.empty((len(rows), n + m + len(_SCALARS)))
+    for k, r in enumerate(rows):
+        values[k, :n] = r.final_error
+        values[k, n : n + m] = r.peak_torque
+        values[k, n + m :] = [getattr(r, name) for name in _SCALARS]
+    return _Rows(
+        np.array([r.run for r in rows], dtype=np.int64),
+        tuple(r.status for r in rows),
+        tuple(r.message for r in rows),
+        values,
+        np.array([r.nfev for r in rows], dtype=np.int64),
+        tuple(r.trajectory for r in rows) if keep else None,
+    )
 
 
 #: One task: runs [(index, q0, v0, per-run keywords)] done one after the other by a worker.
@@ -410,7 +447,7 @@ def _run_chunk(
     jobs: _Chunk,
     keep: bool,
     settling: Mapping[str, Any],
-) -> list[_Row]:
+) -> _Rows:
     """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
 
     The trajectory is kept only when ``keep``, and then without its controller when that is
@@ -445,17 +482,56 @@ def _run_chunk(
                 traj.controller = None
             cost["trajectory"] = traj
         rows.append(row._replace(**cost))
-    return rows
+    return _pack(rows, n, m, keep)
 
 
-def _run_chunk_private(ctrl: Controller, *args: Any) -> list[_Row]:
-    """:func:`_run_chunk` on the task's own copy of ``ctrl``.
+# ---------------------------------------------------------------------------- shipping
+class _Shipped(NamedTuple):
+    """The controller as it travels to the workers: its pickle and a digest naming it."""
 
-    A Dask worker keeps one copy of the scattered controller and may run several tasks at
-    once in threads; a ``Robot`` reuses one ``pin.Data`` and is not thread-safe, so each
-    task works on its own copy (a pickle round trip, exact; about a millisecond a task).
-    """
-    return _run_chunk(pickle.loads(pickle.dumps(ctrl, protocol=pickle.HIGHEST_PROTOCOL)), *args)
+    token: str
+    payload: bytes
+
+
+def _ship(ctrl: Controller) -> _Shipped:
+    """Pickle ``ctrl`` once for the whole batch (cloudpickle, as joblib and Dask do, so that
+    a controller class defined in ``__main__`` or a notebook travels too)."""
+    import cloudpickle
+
+    try:
+        payload = cloudpickle.dumps(ctrl, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:
+        raise ConfigurationError(
+            f"ctrl ({type(ctrl).__name__}) cannot be pickled to reach the worker processes "
+            f"({type(exc).__name__}: {exc}); run the batch serially with n_jobs=1"
+        ) from exc
+    return _Shipped(hashlib.blake2b(payload, digest_size=16).hexdigest(), payload)
+
+
+#: Each worker thread's own copies of the controllers it was sent, by token (most recent
+#: last). A ``Robot`` reuses one ``pin.Data`` and is not thread-safe: threads never share one.
+_LOCAL = threading.local()
+_KEPT_CONTROLLERS = 2
+
+
+def _received(shipped: _Shipped) -> Any:
+    """This thread's copy of the shipped controller: unpickled on the thread's first task of
+    the batch, then reused (the serial run likewise reuses one controller for every run)."""
+    cache: dict[str, Any] | None = getattr(_LOCAL, "controllers", None)
+    if cache is None:
+        cache = _LOCAL.controllers = {}
+    ctrl = cache.pop(shipped.token, None)
+    if ctrl is None:
+        ctrl = pickle.loads(shipped.payload)
+        while len(cache) >= _KEPT_CONTROLLERS:
+            cache.pop(next(iter(cache)))
+    cache[shipped.token] = ctrl
+    return ctrl
+
+
+def _run_shipped(shipped: _Shipped, *args: Any) -> _Rows:
+    """:func:`_run_chunk` in a worker, on this thread's copy of the shipped controller."""
+    return _run_chunk(_received(shipped), *args)
 
 
 # ---------------------------------------------------------------------------- validation
@@ -722,45 +798,49 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> Any:
     return tqdm(total=total, unit="run", desc="simulate_many", leave=True)
 
 
-def _collect(results: Iterable[list[_Row]], bar: Any) -> list[_Row]:
-    rows: list[_Row] = []
+def _collect(results: Iterable[_Rows], bar: Any) -> list[_Rows]:
+    """The tasks' results as they come (any order), counted on the progress bar."""
+    out: list[_Rows] = []
     try:
-        for chunk in results:
-            rows.extend(chunk)
+        for rows in results:
+            out.append(rows)
             if bar is not None:
-                bar.update(len(chunk))
+                bar.update(len(rows.run))
     finally:
         if bar is not None:
             bar.close()
-    rows.sort(key=lambda r: r.run)
-    return rows
+    return out
 
 
 def _run_serial(
     ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any
-) -> list[_Row]:
+) -> list[_Rows]:
     return _collect((_run_chunk(ctrl, plan.common, c, keep, plan.settling) for c in chunks), bar)
 
 
 def _run_joblib(
     ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any, workers: int
-) -> list[_Row]:
+) -> list[_Rows]:
     from joblib import Parallel, delayed
 
+    # Every task carries the controller's pickle (bytes, a few tens of kB); a worker process
+    # unpickles it on its first task only and reuses that copy for the others.
+    shipped = _ship(ctrl)
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
-    tasks = (delayed(_run_chunk)(ctrl, plan.common, c, keep, plan.settling) for c in chunks)
+    tasks = (delayed(_run_shipped)(shipped, plan.common, c, keep, plan.settling) for c in chunks)
     return _collect(parallel(tasks), bar)
 
 
 def _run_dask(
     ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any, client: Any
-) -> list[_Row]:
+) -> list[_Rows]:
     from dask.distributed import as_completed
 
-    # The controller (robot included) goes to every worker once, not with every task.
-    remote = client.scatter(ctrl, broadcast=True, hash=False)
+    # The controller's pickle goes to every worker once, not with every task; each worker
+    # thread unpickles its own copy on its first task.
+    remote = client.scatter(_ship(ctrl), broadcast=True, hash=False)
     futures = [
-        client.submit(_run_chunk_private, remote, plan.common, c, keep, plan.settling, pure=False)
+        client.submit(_run_shipped, remote, plan.common, c, keep, plan.settling, pure=False)
         for c in chunks
     ]
     try:
@@ -769,6 +849,7 @@ def _run_dask(
         raise SimulationError(f"the Dask backend failed: {type(exc).__name__}: {exc}") from exc
     finally:
         client.cancel(futures)
+        client.cancel(remote)
 
 
 def _dask_client(backend: object) -> Any:
@@ -948,7 +1029,7 @@ def simulate_many(
 def _table(
     ctrl: Controller,
     plan: _Plan,
-    rows: list[_Row],
+    parts: list[_Rows],
     keep: bool,
     kind: str,
     workers: int,
@@ -956,29 +1037,29 @@ def _table(
     elapsed: float,
 ) -> BatchResult:
     robot = ctrl.robot
+    n, m = robot.n, robot.m
+    # input order, whatever order the tasks came in (a batch has at least one run)
+    order = np.argsort(np.concatenate([p.run for p in parts]), kind="stable")
+    values = np.concatenate([p.values for p in parts])[order]
+    status = [s for p in parts for s in p.status]
+    message = [s for p in parts for s in p.message]
     trajs = None
     if keep:
-        trajs = tuple(r.trajectory for r in rows)
+        every = [t for p in parts for t in (p.trajectories or (None,) * len(p.run))]
+        trajs = tuple(every[i] for i in order)
         for t in trajs:  # workers send trajectories without their controller: ctrl is it
             if t is not None and t.controller is None:
                 t.controller = ctrl
-
-    def col(name: str, dtype: Any = float) -> np.ndarray:
-        return np.array([getattr(r, name) for r in rows], dtype=dtype)
-
+    scalar = {name: values[:, n + m + k].copy() for k, name in enumerate(_SCALARS)}
     return BatchResult(
-        status=tuple(str(r.status) for r in rows),
-        message=tuple(str(r.message) for r in rows),
+        status=tuple(str(status[i]) for i in order),
+        message=tuple(str(message[i]) for i in order),
         q0=plan.q0s,
         v0=plan.v0s,
-        final_error=col("final_error").reshape(plan.N, robot.n),
-        error_norm=col("error_norm"),
-        settling_time=col("settling_time"),
-        peak_torque=col("peak_torque").reshape(plan.N, robot.m),
-        t_end=col("t_end"),
-        nfev=col("nfev", np.int64),
-        wall_time=col("wall_time"),
-        cpu_time=col("cpu_time"),
+        final_error=values[:, :n].copy(),
+        peak_torque=values[:, n : n + m].copy(),
+        nfev=np.concatenate([p.nfev for p in parts])[order],
+        **scalar,
         trajectories=trajs,
         coordinate_names=tuple(robot.coordinate_names),
         actuated_names=tuple(getattr(robot, "actuated_joints", ())),

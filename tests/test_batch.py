@@ -311,12 +311,14 @@ def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
     rows = batch_module._run_chunk(
         ctrl, {"t_final": 1.5, "n_out": 1001}, jobs, False, {"band": 0.02}
     )
-    assert not any(isinstance(x, pp.Trajectory) for row in rows for x in row)
-    assert len(pickle.dumps(rows)) < 600 * len(rows)
+    sent = pickle.dumps(rows)
+    assert rows.trajectories is None and b"Trajectory" not in sent
+    assert len(rows.run) == len(q0s) and len(sent) < 600 * len(q0s)
     kept = batch_module._run_chunk(
         ctrl, {"t_final": 1.5, "n_out": 1001}, jobs[:1], True, {"band": 0.02}
     )
-    assert len(pickle.dumps(kept)) > 50 * len(pickle.dumps(rows[:1]))
+    assert isinstance(kept.trajectories[0], pp.Trajectory)
+    assert len(pickle.dumps(kept)) > 50 * len(sent) / len(q0s)
 
 
 # ---------------------------------------------------------------------------- per-run inputs
