@@ -1003,7 +1003,36 @@ class PIDPBC:
         last = self.__dict__.get("_last_det")
         if last is not None and type(q) is np.ndarray and bool((last[0] == q).all()):
             return last[1]
-        return self.det_gain(q)
+        fast = self._stop_margin_from_law(q, v, xi)
+        return self.det_gain(q) if fast is None else fast
+
+    def _stop_margin_from_law(self, q: Any, v: Any, xi: Any) -> float | None:
+        """det K(q_u) as the simulation's own control law computes it (one kernel call, about
+        a tenth of :meth:`det_gain`), where that law is built and the arguments are what it
+        takes; ``None`` otherwise, or where K(q_u) is singular (the law raises there).
+
+        The engine asks for it inside a step, where the stop event is located (Brent's method
+        on the dense output): the same det K as at the ends of the steps, at less cost.
+        """
+        law = self.__dict__.get("_law")
+        m, n = self._m, self.robot.n
+        if (
+            law is None
+            or law == self.control
+            or not all(
+                type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (k,)
+                for a, k in ((q, n), (v, n), (xi, m))
+            )
+        ):
+            return None
+        try:
+            law(q, v, xi)
+        except GainError:
+            return None
+        last = self.__dict__.get("_last_det")
+        if last is None or not bool((last[0] == q).all()):
+            return None
+        return float(last[1])
 
     def state_jump(self, new: PIDPBC, xi: Any) -> np.ndarray:
         """xi right after switching to ``new`` (another set point): z1 jumps by
