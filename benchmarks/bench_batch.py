@@ -16,6 +16,7 @@ What the script prints, besides runs per second and the speed-up over serial:
 - **start-up** of each parallel backend, on its own: its first small batch on fresh worker
   processes (start the workers, import the package, load Numba's cached kernels, unpickle
   the controller), less what those runs cost serially; for Dask the cluster's start too.
+  Wall time, and on idle cores the process tree's CPU time over the cores.
 - **per-task overhead**: ``--tasks`` tasks of one very short run each; the CPU time of the
   whole process tree (this process, the worker processes and, for Dask, the scheduler and
   the nannies) beyond the runs' own CPU time, a task.
@@ -109,7 +110,7 @@ def measure(
     label: str,
     run: Callable[..., pp.BatchResult],
     q0s: np.ndarray,
-    startup: float,
+    startup: tuple[float, float],
     reference: pp.BatchResult | None,
     idle_rate: float = 0.0,
 ) -> dict[str, Any]:
@@ -127,8 +128,8 @@ def measure(
         "rate": rate,
         "startup": startup,
         "cpu_run": per_run,
-        "projected": startup + PROJECTED_RUNS / rate,
-        "idle": startup + PROJECTED_RUNS * per_run / (cores - idle_rate),
+        "projected": startup[0] + PROJECTED_RUNS / rate,
+        "idle": startup[1] + PROJECTED_RUNS * per_run / (cores - idle_rate),
         "cores": cpu / res.elapsed,
         "same": True if reference is None else same(reference, res),
     }
@@ -141,14 +142,21 @@ def measure(
     return row
 
 
-def startup(run: Callable[..., pp.BatchResult], warm: np.ndarray, serial_cost: float) -> float:
-    """Wall time of the first batch on fresh workers less its runs' serial cost [s]."""
-    t0 = time.perf_counter()
+def startup(
+    run: Callable[..., pp.BatchResult], warm: np.ndarray, serial_cost: float, cores: int
+) -> tuple[float, float]:
+    """Start-up of a fresh backend: its first batch (wall time, and on idle cores the
+    process tree's CPU time shared by the cores), less what its runs cost serially [s]."""
+    c0, t0 = tree_cpu(), time.perf_counter()
     res = run(warm)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, tree_cpu() - c0
     first = 1e3 * float(np.max(res.wall_time))
-    print(f"  start-up: first batch {wall:.2f} s (its slowest run {first:.0f} ms in a worker)")
-    return max(0.0, wall - serial_cost)
+    print(
+        f"  start-up: first batch {wall:.2f} s wall, {cpu:.2f} s CPU (its slowest run "
+        f"{first:.0f} ms in a worker: imports, Numba's cached kernels; {1e3 * serial_cost:.0f} "
+        "ms of runs)"
+    )
+    return max(0.0, wall - serial_cost), max(0.0, cpu - serial_cost) / cores
 
 
 def overhead(
@@ -199,17 +207,18 @@ def serial_costs(ref: pp.BatchResult) -> None:
 def summary(rows: list[dict[str, Any]]) -> None:
     serial = rows[0]["rate"]
     print(
-        f"\n{'backend':<36} {'runs/s':>7} {'x serial':>9} {'start-up':>9} {'CPU/run':>8} "
+        f"\n{'backend':<36} {'runs/s':>7} {'x serial':>9} {'start-up':>15} {'CPU/run':>8} "
         f"{'10^4 runs':>10} {'idle cores':>11}"
     )
     for r in rows:
         print(
             f"{r['label']:<36} {r['rate']:7.1f} {r['rate'] / serial:9.2f} "
-            f"{r['startup']:7.2f} s {1e3 * r['cpu_run']:5.1f} ms "
+            f"{r['startup'][0]:5.2f} s ({r['startup'][1]:4.2f}) {1e3 * r['cpu_run']:5.1f} ms "
             f"{r['projected'] / 60:6.2f} min {r['idle'] / 60:7.2f} min"
         )
     print(
-        f"(10^4 runs: start-up + 10^4 / measured rate; idle cores: start-up + 10^4 x CPU/run / "
+        f"(start-up: wall, and in parentheses on idle cores: its CPU time / cores; "
+        f"10^4 runs: start-up + 10^4 / measured rate; idle cores: start-up + 10^4 x CPU/run / "
         f"(min(workers, cores) - background), CPU/run being the CPU time of the whole process "
         f"tree a run beyond the background; "
         f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)"
@@ -238,7 +247,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     pp.simulate(ctrl, q0s[0], t_final=0.1, n_out=2)  # compiled kernels loaded here too
 
-    rows = [measure("serial (n_jobs=1)", lambda q, **kw: run_serial(ctrl, q, common), q0s, 0, None)]
+    rows = [measure("serial (n_jobs=1)", lambda q: run_serial(ctrl, q, common), q0s, (0, 0), None)]
     ref = rows[0]["result"]
     serial_costs(ref)
     sizes(ctrl, ref)
@@ -248,7 +257,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return pp.simulate_many(ctrl, q, n_jobs=a.workers, **{**common, **kw})
 
     print(f"joblib, {a.workers} processes")
-    start = startup(on_joblib, warm, warm_cost)
+    cores = min(a.workers, os.cpu_count() or 1)
+    start = startup(on_joblib, warm, warm_cost, cores)
     idle = background()
     print(f"  the idle worker processes: {idle:.3f} CPU s a second")
     overhead("joblib", on_joblib, a.tasks, idle)
@@ -291,7 +301,7 @@ def dask_rows(ctrl, q0s, warm, warm_cost, ref, a, common) -> list[dict[str, Any]
         print("  dask: not installed (pip install 'pidpbc_pin[dask]'), skipped")
         return []
     print(f"dask LocalCluster, {a.workers} workers")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), tree_cpu()
     with (
         LocalCluster(
             n_workers=a.workers,
@@ -302,13 +312,15 @@ def dask_rows(ctrl, q0s, warm, warm_cost, ref, a, common) -> list[dict[str, Any]
         ) as cluster,
         Client(cluster) as client,
     ):
-        boot = time.perf_counter() - t0
-        print(f"  cluster start {boot:.2f} s (counted in the start-up)")
+        boot, boot_cpu = time.perf_counter() - t0, tree_cpu() - c0
+        cores = min(a.workers, os.cpu_count() or 1)
+        print(f"  cluster start {boot:.2f} s wall, {boot_cpu:.2f} s CPU (counted in the start-up)")
 
         def on_dask(q: np.ndarray, **kw: Any) -> pp.BatchResult:
             return pp.simulate_many(ctrl, q, backend=client, **{**common, **kw})
 
-        start = boot + startup(on_dask, warm, warm_cost)
+        first = startup(on_dask, warm, warm_cost, cores)
+        start = (boot + first[0], boot_cpu / cores + first[1])
         idle = background()
         print(f"  the idle cluster (scheduler, nannies, workers): {idle:.3f} CPU s a second")
         overhead("dask", on_dask, a.tasks, idle)

@@ -6,13 +6,16 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 
 - joblib's local worker processes by default (``n_jobs=-1``: all cores; ``n_jobs=1``: serial,
   in this process), or a Dask cluster (``backend=client`` or ``backend="dask"``);
-- several runs per task (``chunk_size``) so that sending the controller and starting a task
-  do not dominate short runs;
+- several runs per task (``chunk_size``) so that starting a task does not dominate short
+  runs;
+- the controller pickled once a batch and unpickled once per worker thread, which then
+  reuses its copy for every run it makes (as the serial run reuses the caller's);
 - results in input order and equal bit for bit to the serial runs: each run is the same
   deterministic computation on an exact copy of the controller (``PIDPBC`` and ``Robot``
   pickle their state exactly), whichever process makes it;
 - memory bounded: unless ``keep_trajectories=True`` a worker sends back only one summary row
-  per run (status, final error, settling time, peak torque, cost), never the trajectory;
+  per run (status, final error, settling time, peak torque, cost), never the trajectory,
+  and a task's rows travel as columns (a float64 buffer, the statuses and messages);
 - an error in one run (a configuration where the control law is singular, a bad per-run
   option) becomes that row's status ``"error"`` and message; arguments that are wrong for
   every run raise before any run starts.
@@ -967,7 +970,8 @@ def simulate_many(
             current ``dask.distributed`` Client; or a ``dask.distributed.Client``.
         chunk_size: runs per task; default N / (4 x workers) rounded up, at most 64: each
             worker gets at least about 4 tasks (load balanced, progress seen) and the
-            per-task cost (sending the controller, starting the task) is shared by many runs.
+            per-task cost (scheduling the task, sending its rows back) is shared by many
+            runs.
         keep_trajectories: also return every :class:`~pidpbc_pin.Trajectory` (memory grows
             with N x samples); by default workers return only the summary rows.
         progress: a tqdm progress bar: True, False, or None (shown when stderr is a terminal
@@ -986,8 +990,8 @@ def simulate_many(
         ConfigurationError: shapes, sizes or types of the batch arguments, unknown
             keywords, a bad ``n_jobs``, ``backend``, ``chunk_size`` or ``settling``, Dask
             asked for but not installed or not running, a common keyword that
-            :func:`~pidpbc_pin.simulate` rejects for every run (all raised before any run
-            starts).
+            :func:`~pidpbc_pin.simulate` rejects for every run, a controller that cannot be
+            pickled for worker processes (all raised before any run starts).
         SimulationError: a common set point that cannot be assigned (before any run), or
             the Dask cluster failed (not a run: runs fail into their rows).
 

@@ -11,6 +11,7 @@ import gc
 import math
 import pickle
 import sys
+import threading
 import time
 
 import numpy as np
@@ -294,6 +295,40 @@ def test_a_users_controller_runs_in_workers_as_in_serial(robot, q0s):
     par = pp.simulate_many(pd, q0s[:4], n_jobs=2, keep_trajectories=True, **SHORT)
     assert serial.status == ("success",) * 4
     _same_table(serial, par)
+
+
+class LockedPD(CartPD):
+    """A controller holding a lock: it cannot be pickled, so it cannot reach a worker."""
+
+    def __init__(self, robot):
+        super().__init__(robot)
+        self.lock = threading.Lock()
+
+
+def test_a_controller_that_cannot_be_pickled_is_a_clear_error(robot, q0s):
+    pd = LockedPD(robot)
+    assert pp.simulate_many(pd, q0s[:2], n_jobs=1, **SHORT).status == ("success",) * 2
+    with pytest.raises(ConfigurationError, match="LockedPD.*cannot be pickled.*n_jobs=1"):
+        pp.simulate_many(pd, q0s[:2], n_jobs=2, **SHORT)
+
+
+def test_a_worker_thread_unpickles_the_controller_once_and_reuses_it(ctrl, q0s):
+    """What a worker does with the controller it is sent: one copy per thread and batch,
+    reused for its later tasks; another controller (or another thread) gets its own."""
+    shipped = batch_module._ship(ctrl)
+    first = batch_module._received(shipped)
+    assert first is not ctrl and batch_module._received(shipped) is first
+    assert batch_module._ship(ctrl).token == shipped.token  # the same bytes: the same name
+    other = pp.PIDPBC(ctrl.robot, PAPER_GAINS.replace(ke=4.0), np.zeros(2))
+    assert batch_module._received(batch_module._ship(other)) is not first
+    copies = []
+    worker = threading.Thread(target=lambda: copies.append(batch_module._received(shipped)))
+    worker.start()
+    worker.join()
+    assert copies[0] is not first and copies[0] is not ctrl
+    rows = batch_module._run_shipped(shipped, SHORT, [(0, q0s[0], np.zeros(2), {})], False, {})
+    direct = pp.simulate(ctrl, q0s[0], **SHORT)
+    assert rows.status == (direct.status,) and rows.nfev[0] == direct.nfev
 
 
 # ---------------------------------------------------------------------------- memory
