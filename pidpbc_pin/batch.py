@@ -23,7 +23,6 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 
 from __future__ import annotations
 
-import hashlib
 import html
 import inspect
 import math
@@ -32,6 +31,7 @@ import pickle
 import sys
 import threading
 import time
+import uuid
 from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias
@@ -490,7 +490,9 @@ def _run_chunk(
 
 # ---------------------------------------------------------------------------- shipping
 class _Shipped(NamedTuple):
-    """The controller as it travels to the workers: its pickle and a digest naming it."""
+    """The controller as it travels to the workers: its pickle, and a name of its own to each
+    batch (a worker's copy serves one batch only: a controller that changes as it runs
+    starts every batch as the caller's, not as a worker left it)."""
 
     token: str
     payload: bytes
@@ -508,11 +510,12 @@ def _ship(ctrl: Controller) -> _Shipped:
             f"ctrl ({type(ctrl).__name__}) cannot be pickled to reach the worker processes "
             f"({type(exc).__name__}: {exc}); run the batch serially with n_jobs=1"
         ) from exc
-    return _Shipped(hashlib.blake2b(payload, digest_size=16).hexdigest(), payload)
+    return _Shipped(uuid.uuid4().hex, payload)
 
 
 #: Each worker thread's own copies of the controllers it was sent, by token (most recent
-#: last). A ``Robot`` reuses one ``pin.Data`` and is not thread-safe: threads never share one.
+#: last; older batches' copies are dropped). A ``Robot`` reuses one ``pin.Data`` and is not
+#: thread-safe: threads never share one.
 _LOCAL = threading.local()
 _KEPT_CONTROLLERS = 2
 

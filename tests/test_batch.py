@@ -314,13 +314,12 @@ def test_a_controller_that_cannot_be_pickled_is_a_clear_error(robot, q0s):
 
 def test_a_worker_thread_unpickles_the_controller_once_and_reuses_it(ctrl, q0s):
     """What a worker does with the controller it is sent: one copy per thread and batch,
-    reused for its later tasks; another controller (or another thread) gets its own."""
+    reused for the batch's later tasks; another batch (or another thread) gets its own."""
     shipped = batch_module._ship(ctrl)
     first = batch_module._received(shipped)
     assert first is not ctrl and batch_module._received(shipped) is first
-    assert batch_module._ship(ctrl).token == shipped.token  # the same bytes: the same name
-    other = pp.PIDPBC(ctrl.robot, PAPER_GAINS.replace(ke=4.0), np.zeros(2))
-    assert batch_module._received(batch_module._ship(other)) is not first
+    again = batch_module._ship(ctrl)  # the same controller, another batch: a fresh copy
+    assert again.token != shipped.token and batch_module._received(again) is not first
     copies = []
     worker = threading.Thread(target=lambda: copies.append(batch_module._received(shipped)))
     worker.start()
