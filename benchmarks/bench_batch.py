@@ -204,10 +204,15 @@ def serial_costs(ref: pp.BatchResult) -> None:
         )
 
 
-def summary(rows: list[dict[str, Any]]) -> None:
+def summary(rows: list[dict[str, Any]], cores: int) -> None:
     serial = rows[0]["rate"]
+    floor = PROJECTED_RUNS * float(np.mean(rows[0]["result"].cpu_time)) / cores
     print(
-        f"\n{'backend':<36} {'runs/s':>7} {'x serial':>9} {'start-up':>15} {'CPU/run':>8} "
+        f"\nthe runs alone, no backend: 10^4 x {1e3 * floor * cores / PROJECTED_RUNS:.1f} ms "
+        f"(serial CPU time a run) / {cores} cores = {floor / 60:.2f} min"
+    )
+    print(
+        f"{'backend':<36} {'runs/s':>7} {'x serial':>9} {'start-up':>15} {'CPU/run':>8} "
         f"{'10^4 runs':>10} {'idle cores':>11}"
     )
     for r in rows:
@@ -277,7 +282,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     shutdown_joblib()
     if not a.no_dask:
         rows += dask_rows(ctrl, q0s, warm, warm_cost, ref, a, common)
-    summary(rows)
+    summary(rows, min(a.workers, os.cpu_count() or 1))
     ok = all(r["same"] for r in rows)
     print("every backend equal to serial bit for bit:", ok)
     return 0 if ok else 1
