@@ -11,6 +11,7 @@ import gc
 import math
 import pickle
 import sys
+import threading
 import time
 
 import numpy as np
@@ -296,6 +297,39 @@ def test_a_users_controller_runs_in_workers_as_in_serial(robot, q0s):
     _same_table(serial, par)
 
 
+class LockedPD(CartPD):
+    """A controller holding a lock: it cannot be pickled, so it cannot reach a worker."""
+
+    def __init__(self, robot):
+        super().__init__(robot)
+        self.lock = threading.Lock()
+
+
+def test_a_controller_that_cannot_be_pickled_is_a_clear_error(robot, q0s):
+    pd = LockedPD(robot)
+    assert pp.simulate_many(pd, q0s[:2], n_jobs=1, **SHORT).status == ("success",) * 2
+    with pytest.raises(ConfigurationError, match="LockedPD.*cannot be pickled.*n_jobs=1"):
+        pp.simulate_many(pd, q0s[:2], n_jobs=2, **SHORT)
+
+
+def test_a_worker_thread_unpickles_the_controller_once_and_reuses_it(ctrl, q0s):
+    """What a worker does with the controller it is sent: one copy per thread and batch,
+    reused for the batch's later tasks; another batch (or another thread) gets its own."""
+    shipped = batch_module._ship(ctrl)
+    first = batch_module._received(shipped)
+    assert first is not ctrl and batch_module._received(shipped) is first
+    again = batch_module._ship(ctrl)  # the same controller, another batch: a fresh copy
+    assert again.token != shipped.token and batch_module._received(again) is not first
+    copies = []
+    worker = threading.Thread(target=lambda: copies.append(batch_module._received(shipped)))
+    worker.start()
+    worker.join()
+    assert copies[0] is not first and copies[0] is not ctrl
+    rows = batch_module._run_shipped(shipped, SHORT, [(0, q0s[0], np.zeros(2), {})], False, {})
+    direct = pp.simulate(ctrl, q0s[0], **SHORT)
+    assert rows.status == (direct.status,) and rows.nfev[0] == direct.nfev
+
+
 # ---------------------------------------------------------------------------- memory
 def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
     def live() -> int:
@@ -311,12 +345,14 @@ def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
     rows = batch_module._run_chunk(
         ctrl, {"t_final": 1.5, "n_out": 1001}, jobs, False, {"band": 0.02}
     )
-    assert not any(isinstance(x, pp.Trajectory) for row in rows for x in row)
-    assert len(pickle.dumps(rows)) < 600 * len(rows)
+    sent = pickle.dumps(rows)
+    assert rows.trajectories is None and b"Trajectory" not in sent
+    assert len(rows.run) == len(q0s) and len(sent) < 600 * len(q0s)
     kept = batch_module._run_chunk(
         ctrl, {"t_final": 1.5, "n_out": 1001}, jobs[:1], True, {"band": 0.02}
     )
-    assert len(pickle.dumps(kept)) > 50 * len(pickle.dumps(rows[:1]))
+    assert isinstance(kept.trajectories[0], pp.Trajectory)
+    assert len(pickle.dumps(kept)) > 50 * len(sent) / len(q0s)
 
 
 # ---------------------------------------------------------------------------- per-run inputs
