@@ -37,10 +37,11 @@ import pinocchio as pin
 
 import pidpbc_pin as pp
 
-GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-Q0 = np.array([math.radians(20.0), -0.6])
-SETPOINTS = [(5.0, [-0.3])]
-T_FINAL = 10.0
+SCENARIO = pp.SEC_6_2
+GAINS = SCENARIO.gains
+Q0 = np.array(SCENARIO.q0)
+SETPOINTS = [(t, np.array(q)) for t, q in SCENARIO.setpoints]
+T_FINAL = SCENARIO.t_final
 SIGNALS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
 
 
@@ -82,8 +83,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--n-out", type=int, default=1001, help="recorded samples per run")
     args = ap.parse_args(argv)
 
-    robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, GAINS, np.zeros(2))
+    robot = SCENARIO.robot()
+    ctrl = SCENARIO.controller(robot)
     ref = pp.simulate(ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=101)
     k = 3  # a state in the transient (t = 0.3 s), not a rest point
     q, v, z1 = ref.q[k].copy(), ref.v[k].copy(), ref.z1[k].copy()
@@ -132,7 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print()
 
     # ---------------------------------------------------------------- 2. closed loop vs zero
-    zero = ZeroTorque(robot, GAINS, np.zeros(2), _report=ctrl.report)
+    zero = ZeroTorque(robot, GAINS, ctrl.q_star, _report=ctrl.report)
 
     def run(c, det_threshold):
         return pp.simulate(

@@ -29,8 +29,8 @@ import pidpbc_pin as pp
 from pidpbc_pin import _kernels
 
 CASES = {
-    "cart_pendulum_incline": (
-        pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
+    pp.SEC_6_2.model: (
+        pp.SEC_6_2.gains,
         np.array([0.35, -0.6]),
     ),
     "overhead_crane": (

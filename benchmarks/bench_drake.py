@@ -46,8 +46,8 @@ import numpy as np
 
 import pidpbc_pin as pp
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-T_FINAL = 10.0
+PAPER_GAINS = pp.SEC_6_2.gains
+T_FINAL = pp.SEC_6_2.t_final
 T_OUT = np.linspace(0.0, T_FINAL, 11)
 DRAKE_ACCURACIES = (1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11)
 PP_RTOLS = (1e-5, 1e-6, 1e-7, 1e-8, 1e-9)
@@ -234,7 +234,7 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
     n = robot.n
     Q = np.diag([10.0] * n + [1.0] * n)
     R = np.eye(robot.m)
-    q0 = np.array([math.radians(20.0), -0.6])
+    q0 = np.array(pp.SEC_6_2.q0)
     loop = DrakeLoop(robot, Q, R)
     print(
         f"== {name}: q = {robot.coordinate_names}, q(0) = (20 deg, -0.6 m), q* = 0, "

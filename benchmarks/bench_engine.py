@@ -35,10 +35,10 @@ import pinocchio as pin
 
 import pidpbc_pin as pp
 
-GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-Q0 = np.array([math.radians(20.0), -0.6])
-SETPOINTS = [(5.0, [-0.3])]
-T_FINAL = 10.0
+SCENARIO = pp.SEC_6_2
+Q0 = np.array(SCENARIO.q0)
+SETPOINTS = [(t, np.array(q)) for t, q in SCENARIO.setpoints]
+T_FINAL = SCENARIO.t_final
 RTOL, ATOL = 1e-9, 1e-11
 DIAGNOSTICS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
 
@@ -70,7 +70,8 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
     n, s = robot.n, robot.s
     idx = robot._idx
     spring = np.zeros(n)
-    c2 = ctrl.with_setpoint(np.array([0.0, -0.3]))
+    ((t_switch, q_switch),) = SETPOINTS
+    c2 = ctrl.with_setpoint(q_switch)
     gen = np.zeros(n)
     count = [0]
 
@@ -93,10 +94,10 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
     x0 = np.zeros(2 * n + robot.m)
     x0[idx] = Q0
     x0[2 * n :] = ctrl.initial_integrator(Q0)
-    a = solve_ivp(rhs_of(ctrl), (0.0, 5.0), x0, method="DOP853", rtol=RTOL, atol=ATOL)
+    a = solve_ivp(rhs_of(ctrl), (0.0, t_switch), x0, method="DOP853", rtol=RTOL, atol=ATOL)
     x1 = a.y[:, -1].copy()
     x1[2 * n :] = ctrl.state_jump(c2, x1[2 * n :])
-    b = solve_ivp(rhs_of(c2), (5.0, T_FINAL), x1, method="DOP853", rtol=RTOL, atol=ATOL)
+    b = solve_ivp(rhs_of(c2), (t_switch, T_FINAL), x1, method="DOP853", rtol=RTOL, atol=ATOL)
     xf = b.y[:, -1]
     return np.concatenate([xf[:n][idx], xf[n : 2 * n][idx]]), count[0]
 
@@ -105,8 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (min kept)")
     args = ap.parse_args(argv)
-    robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, GAINS, np.zeros(2))
+    ctrl = SCENARIO.controller()
     from pidpbc_pin import _kernels
 
     if _kernels.torque_exact_compiled is None:

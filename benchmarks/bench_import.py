@@ -48,7 +48,7 @@ _SETUP = """
 import numpy as np
 import pidpbc_pin as pp
 robot = pp.load_model("cart_pendulum_incline")
-gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+gains = pp.SEC_6_2.gains
 ctrl = pp.PIDPBC(robot, gains, np.zeros(2))
 q, v, z1 = np.array([0.3, -0.6]), np.array([0.1, 0.2]), np.array([0.05])
 """
@@ -60,7 +60,7 @@ import numpy as np
 import pidpbc_pin as pp
 t1 = time.perf_counter()
 robot = pp.load_model("cart_pendulum_incline")
-gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+gains = pp.SEC_6_2.gains
 ctrl = pp.PIDPBC(robot, gains, np.zeros(2))
 t2, c2 = time.perf_counter(), time.process_time()
 ctrl.torque(np.array([0.3, -0.6]), np.array([0.1, 0.2]), np.array([0.05]))

@@ -46,9 +46,9 @@ except ImportError:  # pragma: no cover - reported by main()
 
 T = 1e-3
 CASES = {
-    "cart_pendulum_incline": (
-        pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
-        [math.radians(20.0), -0.6],
+    pp.SEC_6_2.model: (
+        pp.SEC_6_2.gains,
+        list(pp.SEC_6_2.q0),
     ),
     "overhead_crane": (
         pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),

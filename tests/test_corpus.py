@@ -57,9 +57,9 @@ GARBAGE = _load("garbage")
 
 @pytest.fixture(scope="module")
 def world():
-    robot = pp.load_model("cart_pendulum_incline")
-    gains = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-    ctrl = pp.PIDPBC(robot, gains, np.zeros(2))
+    robot = pp.SEC_6_2.robot()
+    gains = pp.SEC_6_2.gains
+    ctrl = pp.SEC_6_2.controller(robot)
     traj = pp.simulate(ctrl, [0.1, 0.0], t_final=0.1, n_out=11)
     basin = pp.basin_map(ctrl, {"pendulum": [0.0, 0.1], "cart": [0.0, 0.1]}, 0.1, n_jobs=1)
     region = pp.region_of_attraction(ctrl, samples=16, seed=0)

@@ -16,6 +16,10 @@ as expected failures while that module does not yet refuse them.
 
 from __future__ import annotations
 
+from pidpbc_pin.scenarios import SEC_6_2
+
+#: valid ``--gains`` (those of Sec. 6.2) for the cases that test another argument
+GAINS = SEC_6_2.cli_gains()
 SIM = ("simulate", "cart_pendulum_incline", "--q-star", "0", "0", "--t-final", "0.2", "--quiet")
 
 API_CASES = [
@@ -479,20 +483,20 @@ CLI_CASES = [
     (
         "out_empty",
         "cli",
-        (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", ""),
+        (*SIM, "--gains", GAINS, "--out", ""),
         r"--out is empty \(''\); give an output directory",
     ),
-    ("out_blank", "cli", (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", "  "), r"--out is empty"),
+    ("out_blank", "cli", (*SIM, "--gains", GAINS, "--out", "  "), r"--out is empty"),
     (
         "out_is_a_file",
         "cli",
-        (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", "{tmp}/a_file"),
+        (*SIM, "--gains", GAINS, "--out", "{tmp}/a_file"),
         r"cannot create the output directory '.*a_file'",
     ),
     (
         "out_under_a_file",
         "cli",
-        (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", "{tmp}/a_file/o"),
+        (*SIM, "--gains", GAINS, "--out", "{tmp}/a_file/o"),
         r"cannot create the output directory '.*a_file/o'",
     ),
 ]
