@@ -51,6 +51,31 @@ EXIT_OK, EXIT_NOT_IN_CLASS, EXIT_BAD_INPUT = 0, 1, 2
 #: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
 EXIT_INTERRUPTED = 130
 
+# The defaults the options print in --help are the library's own; they are written here
+# rather than imported so that ``pidpbc --help`` loads no Pinocchio (the tests check that
+# each equals the constant or default it copies).
+#: ``--samples`` of check, tune and demo (``check_assumptions(samples=...)``).
+DEFAULT_SAMPLES = 256
+#: ``--seed`` of check and tune.
+DEFAULT_SEED = 0
+#: ``--tol`` of check and simulate (``pidpbc_pin.assumptions.TOL_EXACT``).
+DEFAULT_TOLERANCE = 1e-8
+#: The ``--tol`` a CAD export with centres of mass microns off their axes needs.
+CAD_TOLERANCE = 1e-3
+#: ``--equilibrium-tol`` of simulate (``pidpbc_pin.controller.EQUILIBRIUM_TOLERANCE``).
+DEFAULT_EQUILIBRIUM_TOLERANCE = 1e-8
+#: Cap on the sets of actuated joints of ``check --all-actuations``
+#: (``pidpbc_pin.analysis.actuations.MAX_SUBSETS``).
+MAX_SUBSETS = 4096
+#: ``--maxiter`` of tune (``tune_gains(maxiter=...)``).
+DEFAULT_MAXITER = 30
+#: ``--t-final`` of simulate [s].
+DEFAULT_T_FINAL = 10.0
+#: Width of the progress bar [characters].
+PROGRESS_WIDTH = 30
+#: Longest error message printed on one line of stderr [characters].
+MESSAGE_WIDTH = 300
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:  # exit code 2 with a one-line message
@@ -79,7 +104,7 @@ class _Progress:
         if pct == self._last:
             return
         self._last = pct
-        width = 30
+        width = PROGRESS_WIDTH
         bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
         _Progress.open_line = pct != 100  # set first: a Ctrl-C may land right after the write
         sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% t = {t:6.2f} s")
@@ -232,7 +257,7 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str, progress: bool) -> li
 
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
-    return text if len(text) <= 300 else text[:297] + "..."
+    return text if len(text) <= MESSAGE_WIDTH else text[: MESSAGE_WIDTH - 3] + "..."
 
 
 def _warn(message: str) -> None:
@@ -436,35 +461,55 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 # ---------------------------------------------------------------------------- entry point
 def build_parser() -> argparse.ArgumentParser:
+    """The ``pidpbc`` parser: one sub-command a builder (``check``, ``tune``, ``simulate``,
+    ``demo``)."""
     p = _Parser(
         prog="pidpbc",
         description="PID passivity-based control of underactuated robots "
         "(Romero, Donaire, Ortega 2018) on any URDF.",
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for add in (_add_check, _add_tune, _add_simulate, _add_demo):
+        add(sub)
+    return p
 
+
+def _add_urdf(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("urdf", help="URDF file, or the name of a bundled model")
+
+
+def _add_check(sub: Any) -> None:
+    """``pidpbc check``: the class check A1-A4, A6, A8, A9 (or every actuation)."""
     c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF")
-    c.add_argument("urdf", help="URDF file, or the name of a bundled model")
+    _add_urdf(c)
     c.add_argument(
         "--actuated",
         nargs="+",
         metavar="J",
         help="actuated joints (default: the URDF's <transmission> elements)",
     )
-    c.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
-    c.add_argument("--seed", type=int, default=0, help="seed of the samples (0)")
+    c.add_argument(
+        "--samples",
+        type=int,
+        default=DEFAULT_SAMPLES,
+        help=f"sampled configurations ({DEFAULT_SAMPLES})",
+    )
+    c.add_argument(
+        "--seed", type=int, default=DEFAULT_SEED, help=f"seed of the samples ({DEFAULT_SEED})"
+    )
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     c.add_argument(
         "--tol",
         type=_tolerance,
         metavar="RTOL",
-        help="relative tolerance of the identities A2-A4, A6, A8 (default 1e-8; "
-        "CAD exports with centres of mass microns off their axes need about 1e-3)",
+        help="relative tolerance of the identities A2-A4, A6, A8 (default "
+        f"{_short(DEFAULT_TOLERANCE)}; CAD exports with centres of mass microns off their axes "
+        f"need about {_short(CAD_TOLERANCE)})",
     )
     c.add_argument(
         "--all-actuations",
         action="store_true",
-        help="check every admissible set of actuated joints (at most 4096)",
+        help=f"check every admissible set of actuated joints (at most {MAX_SUBSETS})",
     )
     c.add_argument(
         "--max-actuated",
@@ -474,8 +519,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.set_defaults(func=_cmd_check)
 
+
+def _add_tune(sub: Any) -> None:
+    """``pidpbc tune``: gains meeting A5 and A7 on a domain, best decay rate or region."""
     t = sub.add_parser("tune", help="tune PID-PBC gains (A5, A7 on a domain, max decay rate)")
-    t.add_argument("urdf", help="URDF file, or the name of a bundled model")
+    _add_urdf(t)
     t.add_argument("--actuated", nargs="+", metavar="J")
     t.add_argument(
         "--q-star",
@@ -497,15 +545,39 @@ def build_parser() -> argparse.ArgumentParser:
         default="decay",
         help="maximise the decay rate (default) or the certified region",
     )
-    t.add_argument("--no-cancel", action="store_true", help="do not cancel V_a (Prop. 4; needs A8)")
-    t.add_argument("--samples", type=int, default=256, help="sampled configurations (256)")
-    t.add_argument("--seed", type=int, default=0, help="seed of the samples and search (0)")
-    t.add_argument("--maxiter", type=int, default=30, help="generations of the search (30)")
+    _add_no_cancel(t)
+    t.add_argument(
+        "--samples",
+        type=int,
+        default=DEFAULT_SAMPLES,
+        help=f"sampled configurations ({DEFAULT_SAMPLES})",
+    )
+    t.add_argument(
+        "--seed",
+        type=int,
+        default=DEFAULT_SEED,
+        help=f"seed of the samples and search ({DEFAULT_SEED})",
+    )
+    t.add_argument(
+        "--maxiter",
+        type=int,
+        default=DEFAULT_MAXITER,
+        help=f"generations of the search ({DEFAULT_MAXITER})",
+    )
     t.add_argument("--json", action="store_true", help="print the result as JSON")
     t.set_defaults(func=_cmd_tune)
 
+
+def _add_no_cancel(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--no-cancel", action="store_true", help="do not cancel V_a (Prop. 4; needs A8)"
+    )
+
+
+def _add_simulate(sub: Any) -> None:
+    """``pidpbc simulate``: the closed loop, written as data, plots and an HTML animation."""
     s = sub.add_parser("simulate", help="simulate the PID-PBC and write plots, HTML, data")
-    s.add_argument("urdf", help="URDF file, or the name of a bundled model")
+    _add_urdf(s)
     s.add_argument("--actuated", nargs="+", metavar="J")
     s.add_argument("--gains", required=True, help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=..")
     s.add_argument(
@@ -520,17 +592,23 @@ def build_parser() -> argparse.ArgumentParser:
         "--tol",
         type=_tolerance,
         metavar="RTOL",
-        help="relative tolerance of the class check (default 1e-8)",
+        help=f"relative tolerance of the class check (default {_short(DEFAULT_TOLERANCE)})",
     )
     s.add_argument(
         "--equilibrium-tol",
         type=_tolerance,
         metavar="RTOL",
-        help="relative tolerance on grad V_u(q_u*) = 0 (default 1e-8)",
+        help="relative tolerance on grad V_u(q_u*) = 0 (default "
+        f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
     )
     s.add_argument("--q0", nargs="+", type=float, metavar="Q", help="initial q (default q*)")
     s.add_argument("--v0", nargs="+", type=float, metavar="V", help="initial qdot (default 0)")
-    s.add_argument("--t-final", type=float, default=10.0, help="duration [s] (10)")
+    s.add_argument(
+        "--t-final",
+        type=float,
+        default=DEFAULT_T_FINAL,
+        help=f"duration [s] ({DEFAULT_T_FINAL:g})",
+    )
     s.add_argument(
         "--setpoint",
         nargs="+",
@@ -539,7 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="X",
         help="T Q1 .. Qn: new q* from time T [s] on (repeatable)",
     )
-    s.add_argument("--no-cancel", action="store_true", help="do not cancel V_a (Prop. 4; needs A8)")
+    _add_no_cancel(s)
     s.add_argument(
         "--filtered",
         nargs=2,
@@ -549,15 +627,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     s.add_argument("--control-period", type=float, help="sampled-data control period [s]")
     s.add_argument("--out", required=True, help="output directory")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_quiet(s)
     s.set_defaults(func=_cmd_simulate)
 
+
+def _add_quiet(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_demo(sub: Any) -> None:
+    """``pidpbc demo``: the paper's Sec. 6.2 example end to end."""
     d = sub.add_parser("demo", help="the paper's Sec. 6.2 example end to end")
     d.add_argument("--out", default="out", help="output directory (out/)")
-    d.add_argument("--samples", type=int, default=256, help="samples for the checks (256)")
-    d.add_argument("--quiet", action="store_true", help="no progress bar")
+    d.add_argument(
+        "--samples",
+        type=int,
+        default=DEFAULT_SAMPLES,
+        help=f"samples for the checks ({DEFAULT_SAMPLES})",
+    )
+    _add_quiet(d)
     d.set_defaults(func=_cmd_demo)
-    return p
+
+
+def _short(x: float) -> str:
+    """A tolerance as the help texts print it: 1e-8, not 1e-08."""
+    mantissa, _, exponent = f"{x:.0e}".partition("e")
+    return f"{mantissa}e{int(exponent)}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -457,3 +457,126 @@ def test_demo_runs_end_to_end(tmp_path):
         traj = Trajectory.load_npz(out / f"{stem}.npz")
         assert traj.success and traj.t[-1] == pytest.approx(10.0)
         assert np.abs(traj.final_error()).max() < 1e-4
+
+
+# ---------------------------------------------------------------------------- the parser
+HELP_DIR = Path(__file__).parent / "data" / "cli_help"
+
+
+def _arguments(parser) -> list[dict]:
+    """What argparse renders from each action of ``parser``."""
+    rows = []
+    for a in parser._actions:
+        choices = a.choices
+        rows.append(
+            {
+                "options": list(a.option_strings),
+                "dest": a.dest,
+                "kind": type(a).__name__,
+                "nargs": a.nargs,
+                "default": a.default,
+                "type": getattr(a.type, "__name__", None),
+                "choices": None if choices is None or isinstance(choices, dict) else list(choices),
+                "required": a.required,
+                "help": a.help,
+                "metavar": list(a.metavar) if isinstance(a.metavar, tuple) else a.metavar,
+            }
+        )
+    return rows
+
+
+def _parser_parts(monkeypatch):
+    """(structure, help texts) of ``cli.build_parser()`` at 80 columns."""
+    import argparse
+
+    monkeypatch.setenv("COLUMNS", "80")
+    p = cli.build_parser()
+    sub = next(a for a in p._actions if isinstance(a, argparse._SubParsersAction))
+    helps = {c.dest: c.help for c in sub._choices_actions}
+    structure = {"prog": p.prog, "description": p.description, "commands": {}}
+    texts = {"pidpbc": p.format_help()}
+    for name, sp in sub.choices.items():
+        structure["commands"][name] = {
+            "help": helps[name],
+            "func": sp.get_default("func").__name__,
+            "arguments": _arguments(sp),
+        }
+        texts[name] = sp.format_help()
+    return structure, texts
+
+
+def test_parser_is_the_recorded_one(monkeypatch):
+    """Every sub-command, option, default, type, metavar and help string as recorded in
+    tests/data/cli_help/structure.json (written by the parser before it was split into one
+    builder a sub-command)."""
+    structure, _ = _parser_parts(monkeypatch)
+    recorded = json.loads((HELP_DIR / "structure.json").read_text())
+    assert list(structure["commands"]) == list(recorded["commands"])
+    for name, spec in recorded["commands"].items():
+        assert structure["commands"][name] == spec, name
+    assert structure == recorded
+
+
+@pytest.mark.skipif(
+    not (3, 10) <= sys.version_info[:2] <= (3, 12),
+    reason="the recorded texts are argparse's layout of Python 3.10-3.12",
+)
+def test_help_texts_are_the_recorded_ones(monkeypatch):
+    _, texts = _parser_parts(monkeypatch)
+    for name, text in texts.items():
+        assert text == (HELP_DIR / f"{name}.txt").read_text(), name
+
+
+def test_defaults_the_cli_prints_are_the_librarys():
+    """The CLI writes its defaults out (``pidpbc --help`` loads no Pinocchio); each must equal
+    the constant or the default argument it copies."""
+    import inspect
+
+    from pidpbc_pin import assumptions, controller
+    from pidpbc_pin.analysis import actuations, tuning
+    from pidpbc_pin.simulation import engine
+
+    def default(fn, name):
+        return inspect.signature(fn).parameters[name].default
+
+    assert cli.DEFAULT_SAMPLES == default(assumptions.check_assumptions, "samples")
+    assert cli.DEFAULT_SAMPLES == default(tuning.tune_gains, "samples")
+    assert cli.DEFAULT_SAMPLES == default(controller.PIDPBC.check_gains, "samples")
+    assert cli.DEFAULT_SEED == default(assumptions.check_assumptions, "seed")
+    assert cli.DEFAULT_SEED == default(tuning.tune_gains, "seed")
+    assert cli.DEFAULT_MAXITER == default(tuning.tune_gains, "maxiter")
+    assert cli.DEFAULT_TOLERANCE == assumptions.TOL_EXACT
+    assert cli.DEFAULT_EQUILIBRIUM_TOLERANCE == controller.EQUILIBRIUM_TOLERANCE
+    assert cli.MAX_SUBSETS == actuations.MAX_SUBSETS
+    assert cli.DEFAULT_T_FINAL == default(engine.simulate, "t_final")
+
+
+@pytest.mark.parametrize(
+    ("value", "text"), [(1e-8, "1e-8"), (1e-3, "1e-3"), (2e-12, "2e-12"), (5.0, "5e0")]
+)
+def test_tolerances_print_without_a_padded_exponent(value, text):
+    assert cli._short(value) == text
+
+
+def test_no_part_of_the_parser_is_over_80_code_lines():
+    import ast
+    import io
+    import tokenize
+
+    source = Path(cli.__file__).read_text()
+    code = set()
+    skip = (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT)
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type not in skip and tok.type != tokenize.ENDMARKER:
+            code.update(range(tok.start[0], tok.end[0] + 1))
+    lengths = {}
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef):
+            lines = set(range(node.lineno, node.end_lineno + 1)) & code
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant):
+                lines -= set(range(first.lineno, first.end_lineno + 1))
+            lengths[node.name] = len(lines)
+    assert lengths["build_parser"] <= 80
+    too_long = {name: n for name, n in lengths.items() if n > 80}
+    assert not too_long, too_long
