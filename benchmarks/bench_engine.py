@@ -68,7 +68,7 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
     robot = ctrl.robot
     model, data = robot.model, robot.data
     n, s = robot.n, robot.s
-    idx = robot._idx
+    idx = robot.velocity_index
     spring = np.zeros(n)
     ((t_switch, q_switch),) = SETPOINTS
     c2 = ctrl.with_setpoint(q_switch)
@@ -76,7 +76,7 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
     count = [0]
 
     def rhs_of(c: pp.PIDPBC) -> Callable[[float, np.ndarray], np.ndarray]:
-        params, gains = c._kparams, c._kgains
+        params, gains = c.kernel_parameters
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             count[0] += 1

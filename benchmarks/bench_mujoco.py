@@ -70,7 +70,7 @@ def mujoco_law_loop(plant: MujocoPlant, ctrl: pp.PIDPBC, q0: np.ndarray, ticks: 
     """A bare 1 kHz MuJoCo loop under the PID-PBC: per tick the controller's own
     ``sampled_update`` (Tustin on z1, the torque at the new z1), then ``mj_step``."""
     m, d = plant.model, plant.data
-    qi, di, act = plant.qpos_index, plant.dof_index, plant._act
+    qi, di, act = plant.qpos_index, plant.dof_index, plant.actuated_dof
     plant.reset(q0)
     xi = ctrl.initial_state(q0, np.zeros(plant.robot.n))
     memory = None
@@ -99,7 +99,7 @@ class PD:
 def pd_loop(plant: MujocoPlant, pd: PD, q0: np.ndarray, ticks: int) -> None:
     """The bare MuJoCo loop under the PD law."""
     m, d = plant.model, plant.data
-    qi, di, act = plant.qpos_index, plant.dof_index, plant._act
+    qi, di, act = plant.qpos_index, plant.dof_index, plant.actuated_dof
     plant.reset(q0)
     for _ in range(ticks):
         d.qfrc_applied[act] = pd.control(d.qpos[qi], d.qvel[di], pd._zero)[0]

@@ -1018,6 +1018,21 @@ class PIDPBC:
             )
         return xi
 
+    @staticmethod
+    def tustin(z: np.ndarray, y_prev: np.ndarray, y: np.ndarray, period: float) -> np.ndarray:
+        """Tustin's (trapezoidal) rule for :math:`\\dot z_1 = y_d` (eq. (11) [pidcon1]) over one
+        control period T [s]:
+
+        .. math::
+
+            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}).
+
+        The one update of the integrator behind :meth:`sampled_update` (every path of it) and
+        :class:`~pidpbc_pin.discrete.DiscretePIDPBC` (the paper's integrator and the applied
+        one of its anti-windup); a new array.
+        """
+        return z + 0.5 * period * (y_prev + y)
+
     def sampled_update(
         self, q: Any, v: Any, xi: Any, period: float, memory: Any
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -1039,7 +1054,7 @@ class PIDPBC:
         y_k = np.asarray(self.y_d(q, v), dtype=float)
         parts = []
         if self.form == "integrator":
-            z1 = xi[:m] if memory is None else xi[:m] + 0.5 * T * (memory + y_k)
+            z1 = xi[:m] if memory is None else self.tustin(xi[:m], memory, y_k, T)
             parts.append(z1)
         else:
             z1 = np.asarray(self.initial_integrator(q), dtype=float)
@@ -1069,8 +1084,8 @@ class PIDPBC:
                 return fast(q, v, z_prev, T, memory)
             tau, detK, y_k = self._torque_exact(q, v, z_prev)
             if memory is not None:
-                tau, detK, _ = self._torque_exact(q, v, z_prev + 0.5 * T * (memory + y_k))
-                z_prev = z_prev + 0.5 * T * (memory + y_k)
+                z_prev = self.tustin(z_prev, memory, y_k, T)
+                tau, detK, _ = self._torque_exact(q, v, z_prev)
             new_xi = z_prev
         else:
             tau, detK, y_k = self._torque_exact(q, v, self.initial_integrator(q))
@@ -1114,7 +1129,7 @@ class PIDPBC:
         inv = robot.tangent_index
         params, gains, floor = self._kparams, self._kgains, self._det_floor
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
-        gravity = pin.computeGeneralizedGravity
+        gravity, tustin = pin.computeGeneralizedGravity, self.tustin
 
         def law(
             q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: Any
@@ -1125,7 +1140,7 @@ class PIDPBC:
             g = gravity(model, data, qp)
             tau, detK, y_k = kernel(Mu, C, g, zero, idx, v, z, params, gains)
             if memory is not None:
-                z = z + 0.5 * T * (memory + y_k)
+                z = tustin(z, memory, y_k, T)
                 tau, detK, _ = kernel(Mu, C, g, zero, idx, v, z, params, gains)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)

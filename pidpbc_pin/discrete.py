@@ -3,7 +3,8 @@
 ``stepper = ctrl.discrete(dt)`` returns a :class:`DiscretePIDPBC`. A robot loop measures
 (q, qdot) at each tick :math:`t_k = k\\,dt`, calls ``tau = stepper.step(q, v)`` and holds tau
 until the next tick (zero-order hold). Each tick does what the engine's sampled-data mode
-(``simulate(..., control_period=dt)``) does at its ticks, on the same inputs:
+(``simulate(..., control_period=dt)``) does at its ticks, on the same inputs, through the
+same code (:meth:`PIDPBC.sampled_update <pidpbc_pin.controller.PIDPBC.sampled_update>`):
 
 .. math::
 
@@ -62,7 +63,6 @@ import pinocchio as pin
 
 from . import _kernels, validation
 from .errors import ConfigurationError
-from .robot import symmetrize_upper
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -86,12 +86,14 @@ DT_RANGE = (1e-6, 10.0)
 
 
 def _private_controller(ctrl: PIDPBC) -> PIDPBC:
-    """A shallow copy of ``ctrl`` whose robot has private copies of every ``pin.Data``."""
+    """A shallow copy of ``ctrl`` in the integrator form (the stepper integrates z1 whatever
+    the form of ``ctrl``), without its evaluation caches, whose robot has private copies of
+    every ``pin.Data``."""
     robot = copy.copy(ctrl.robot)
     for name, value in list(vars(robot).items()):
         if isinstance(value, pin.Data):
             setattr(robot, name, value.copy())
-    clone = copy.copy(ctrl)
+    clone = ctrl.with_form("integrator")  # a copy; the caches, bound to ctrl's data, dropped
     clone.robot = robot
     return clone
 
@@ -142,77 +144,6 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
     lo.setflags(write=False)
     hi.setflags(write=False)
     return lo, hi
-
-
-def _output_numpy(
-    M_upper: np.ndarray,
-    idx: np.ndarray,
-    v: np.ndarray,
-    s: int,
-    ka: float,
-    ku: float,
-    z1: np.ndarray,
-    y_prev: np.ndarray,
-    h: float,
-    first: bool,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(y_d, z1 after the Tustin step) from the upper triangle crba fills:
-    y_d = k_a v_a + (k_a - k_u) m_aa^-1 m_au v_u, z1 + h (y_prev + y_d) (z1 at the first tick).
-    """
-    pa, pu = idx[s:], idx[:s]
-    sym = symmetrize_upper(M_upper)
-    m_aa, m_au = sym[np.ix_(pa, pa)], sym[np.ix_(pa, pu)]
-    y = (ka - ku) * np.linalg.solve(m_aa, m_au @ v[:s]) + ka * v[s:]
-    return y, (z1.copy() if first else z1 + h * (y_prev + y))
-
-
-_output_compiled = _output_numpy
-if _kernels.torque_exact_compiled is not None:  # pragma: no branch - numba installed
-    import numba
-
-    @numba.njit(cache=True)
-    def _output_nb(M_upper, idx, v, s, ka, ku, z1, y_prev, h, first):
-        # explicit loops (Gaussian elimination with partial pivoting on m_aa w = m_au v_u):
-        # at these sizes a BLAS or LAPACK call costs more than the arithmetic
-        n = idx.shape[0]
-        m = n - s
-        a = np.empty((m, m))
-        w = np.zeros(m)
-        for i in range(m):
-            pi = idx[s + i]
-            for j in range(m):
-                pj = idx[s + j]
-                a[i, j] = M_upper[min(pi, pj), max(pi, pj)]
-            for j in range(s):
-                pj = idx[j]
-                w[i] += M_upper[min(pi, pj), max(pi, pj)] * v[j]
-        for col in range(m):
-            p = col
-            for r in range(col + 1, m):
-                if abs(a[r, col]) > abs(a[p, col]):
-                    p = r
-            if p != col:
-                for j in range(m):
-                    a[col, j], a[p, j] = a[p, j], a[col, j]
-                w[col], w[p] = w[p], w[col]
-            for r in range(col + 1, m):
-                f = a[r, col] / a[col, col]
-                for j in range(col, m):
-                    a[r, j] -= f * a[col, j]
-                w[r] -= f * w[col]
-        for col in range(m - 1, -1, -1):
-            acc = w[col]
-            for j in range(col + 1, m):
-                acc -= a[col, j] * w[j]
-            w[col] = acc / a[col, col]
-        out = np.empty(m)
-        z1_new = np.empty(m)
-        for i in range(m):
-            out[i] = (ka - ku) * w[i] + ka * v[s + i]
-            z1_new[i] = z1[i] if first else z1[i] + h * (y_prev[i] + out[i])
-        return out, z1_new
-
-    _output_compiled = _output_nb
 
 
 class DiscretePIDPBC:
@@ -381,45 +312,50 @@ class DiscretePIDPBC:
         v = self._vector(v, "v")
         if not self._started:
             self.reset(q, v)
-        c = self._ctrl
-        terms = self._dynamics(q, v) if self._fast else None
-        first = self._y_prev is None
-        y, z1_pid = self._advance(terms, q, v, first)
-        z2 = self._z2
-        if z2 is not None and not first:
-            a = 0.5 * c.filter_b * self.dt
-            z2 = ((1 - a) * z2 + a * (self._y_prev + y)) / (1 + a)
-        tau = self._law(terms, q, v, z1_pid, z2)
+        # the paper's tick is the engine's: the controller's own sampled update
+        tau, xi, y = self._ctrl.sampled_update_unchecked(
+            q, v, self._state(self._z1_pid, self._z2), self.dt, self._y_prev
+        )
+        m = self._m
+        z1_pid = xi[:m].copy()
+        z2 = None if self._z2 is None else xi[m:].copy()
         z1, frozen, saturated = z1_pid, False, False
         if self._limits is not None:
             lo, hi = self._limits
             if np.any(tau < lo) or np.any(tau > hi):
                 saturated = True
                 if self.anti_windup == "conditional":
-                    z1, tau, frozen = self._clamp(terms, q, v, y, z2, first, tau)
+                    z1, tau, frozen = self._clamp(q, v, y, z2, z1_pid, tau)
                 tau = np.minimum(np.maximum(tau, lo), hi)
         self._z1, self._z1_pid, self._z2, self._y_prev = z1, z1_pid, z2, y
         self.saturated, self.frozen = saturated, frozen
         self.ticks += 1
         return tau
 
+    def _state(self, z1: np.ndarray, z2: np.ndarray | None) -> np.ndarray:
+        """The controller's state xi = (z1[, z2]) of :meth:`PIDPBC.sampled_update`."""
+        return z1 if z2 is None else np.concatenate([z1, z2])
+
     def _clamp(
         self,
-        terms: _Dynamics | None,
         q: np.ndarray,
         v: np.ndarray,
         y: np.ndarray,
         z2: np.ndarray | None,
-        first: bool,
+        z1_pid: np.ndarray,
         tau_pid: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Conditional integration of the applied z1 while the torque of the paper's
         integrator is out of limits: (z1, unclipped tau, frozen)."""
         lo, hi = self._limits  # type: ignore[misc]
-        if first:  # no integration at the first tick: z1 = z1_pid
-            return self._z1_pid, tau_pid, False
-        z1_new = self._z1 + 0.5 * self.dt * (self._y_prev + y)
-        tau_new = self._law(terms, q, v, z1_new, z2)
+        if self._y_prev is None:  # no integration at the first tick: z1 = z1_pid
+            return z1_pid, tau_pid, False
+        terms = self._dynamics(q, v) if self._fast else None
+        if np.array_equal(self._z1, self._z1_pid):  # in step: the same update, the same torque
+            z1_new, tau_new = z1_pid, tau_pid
+        else:
+            z1_new = self._ctrl.tustin(self._z1, self._y_prev, y, self.dt)
+            tau_new = self._law(terms, q, v, z1_new, z2)
         tau_old = self._law(terms, q, v, self._z1, z2)
         outward = ((tau_new > hi) & (tau_new > tau_old)) | ((tau_new < lo) & (tau_new < tau_old))
         if np.any(outward):
@@ -433,30 +369,6 @@ class DiscretePIDPBC:
     def _dynamics(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
         """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
         return self._ctrl.robot.pinocchio_terms(q, v)
-
-    def _advance(
-        self, terms: _Dynamics | None, q: np.ndarray, v: np.ndarray, first: bool
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(y_d at (q, v), eq. (13) [yd1]; the paper's integrator after the Tustin step)."""
-        h = 0.5 * self.dt
-        # (unused at the first tick, before which there is no previous output)
-        y_prev = self._z1_pid if first or self._y_prev is None else self._y_prev
-        if terms is None:
-            y = np.asarray(self._ctrl.y_d(q, v), dtype=float)
-            return y, (self._z1_pid.copy() if first else self._z1_pid + h * (y_prev + y))
-        c = self._ctrl
-        return _output_compiled(
-            terms[0],
-            c.robot.velocity_index,
-            v,
-            self._s,
-            c.gains.ka,
-            c.gains.ku,
-            self._z1_pid,
-            y_prev,
-            h,
-            first,
-        )
 
     def _kernel(self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray) -> tuple[Any, ...]:
         c = self._ctrl

@@ -3,7 +3,7 @@ tick at a time, its own Pinocchio data, saturation with anti-windup, bad input.
 
 The reference is ``simulate(ctrl, ..., control_period=dt)``: the (q, v) it recorded at its
 ticks are replayed through a stepper, which must return the torques the engine held, to
-``TOL_REPLAY``. The closed loops are the inclined cart-pendulum of Sec. 6.2 of Romero et al.
+``TOL_REPLAY`` (bit for bit: one code makes both ticks). The closed loops are the inclined cart-pendulum of Sec. 6.2 of Romero et al.
 2018 with the paper's gains, and the overhead crane (two actuated coordinates).
 """
 
@@ -28,8 +28,9 @@ CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 Q0 = np.array([math.radians(20.0), -0.6])
 T = 0.01
 
-#: stepper vs engine on the same (q, v): |tau_step - tau_engine| / (1 + |tau_engine|)
-TOL_REPLAY = 1e-12
+#: stepper vs engine on the same (q, v): |tau_step - tau_engine| / (1 + |tau_engine|); zero,
+#: since a tick of the stepper is the engine's own (``PIDPBC.sampled_update``): bit for bit
+TOL_REPLAY = 0.0
 #: final regulation error [rad], [m] of the saturated closed loop after 20 s
 TOL_FINAL = 1e-3
 
@@ -175,6 +176,37 @@ def test_each_stepper_has_its_own_pinocchio_data(ctrl, robot):
     assert a.controller.robot.data is not robot.data
     assert a.controller.robot.data is not b.controller.robot.data
     assert a.controller.robot.model is robot.model  # the model is shared, read only
+
+
+def test_a_stepper_never_computes_on_the_controllers_data(ctrl, robot):
+    """The controller's cached fast paths are bound to its robot's ``pin.Data``; the stepper's
+    copy drops them, so a step leaves that data as it was."""
+    xi0 = ctrl.initial_state(Q0, np.zeros(2))
+    ctrl.sampled_update(Q0, np.zeros(2), xi0, T, None)  # builds the controller's fast path
+    stepper = ctrl.discrete(T)
+    stepper.reset(Q0)
+    robot.mass_matrix(np.array([0.7, 0.3]))  # robot.data now holds M at that q
+    before = robot.data.M.copy()
+    stepper.step(Q0, np.array([0.1, -0.2]))
+    stepper.step(Q0 + 0.05, np.array([0.1, -0.2]))
+    np.testing.assert_array_equal(robot.data.M, before)
+
+
+def test_a_static_form_controller_steps_as_the_integrator_form(ctrl):
+    """The stepper integrates z1 by Tustin's rule whatever the form of the controller."""
+    qs, vs = _motion(50, 5)
+    static = ctrl.with_form("static").discrete(T)
+    assert static.controller.form == "integrator"
+    np.testing.assert_array_equal(_drive(static, qs, vs), _drive(ctrl.discrete(T), qs, vs))
+
+
+def test_tustin_is_exact_for_a_rate_linear_in_time():
+    """z(T) = z0 + a T + b T^2 / 2 for dz/dt = a + b t: the trapezoid is exact there."""
+    z0, a, b = np.array([0.3, -1.0]), np.array([2.0, 0.5]), np.array([-4.0, 7.0])
+    for period in (1e-3, 0.01, 0.7):
+        exact = z0 + a * period + 0.5 * b * period**2
+        got = pp.PIDPBC.tustin(z0, a, a + b * period, period)
+        np.testing.assert_allclose(got, exact, rtol=0, atol=1e-15)
 
 
 def test_two_steppers_in_two_threads_match_serial(ctrl, robot):
