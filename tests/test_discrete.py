@@ -3,8 +3,9 @@ tick at a time, its own Pinocchio data, saturation with anti-windup, bad input.
 
 The reference is ``simulate(ctrl, ..., control_period=dt)``: the (q, v) it recorded at its
 ticks are replayed through a stepper, which must return the torques the engine held, to
-``TOL_REPLAY`` (bit for bit: one code makes both ticks). The closed loops are the inclined cart-pendulum of Sec. 6.2 of Romero et al.
-2018 with the paper's gains, and the overhead crane (two actuated coordinates).
+``TOL_REPLAY`` (bit for bit: one code makes both ticks). The closed loops are the inclined
+cart-pendulum of Sec. 6.2 of Romero et al. 2018 with the paper's gains, and the overhead
+crane (two actuated coordinates).
 """
 
 from __future__ import annotations
