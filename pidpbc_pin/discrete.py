@@ -182,7 +182,7 @@ class DiscretePIDPBC:
             raise ConfigurationError(
                 f"controller must be a pidpbc_pin.PIDPBC, got {type(controller).__name__}"
             )
-        dt = validation.positive("dt", dt)
+        dt = validation.positive("dt", dt, unit="[s]")
         if not DT_RANGE[0] <= dt <= DT_RANGE[1]:
             raise ConfigurationError(
                 f"dt = {dt:g} s is outside the accepted range [{DT_RANGE[0]:g}, {DT_RANGE[1]:g}] s"

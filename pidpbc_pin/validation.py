@@ -269,9 +269,17 @@ def domain(robot: Any, value: Any) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def positive(name: str, value: Any, error: type[Exception] = ConfigurationError) -> float:
-    """A finite, strictly positive real number (not a bool); ``error`` as in :func:`real`."""
-    x = real(name, value, "a positive real number", error)
+def positive(
+    name: str, value: Any, error: type[Exception] = ConfigurationError, unit: str = ""
+) -> float:
+    """A finite, strictly positive real number (not a bool, not text) as a float.
+
+    ``error`` as in :func:`real`; ``unit`` (``"[s]"``, ``"[rad]/[m]"``...) is named in the
+    messages: "t_final must be a number > 0 [s], got str 'x'", "t_final must be finite and
+    > 0 [s], got -1.0".
+    """
+    u = f" {unit}" if unit else ""
+    x = real(name, value, f"a number > 0{u}", error)
     if not (math.isfinite(x) and x > 0):
-        raise error(f"{name} must be a finite positive number, got {value!r:.60}")
+        raise error(f"{name} must be finite and > 0{u}, got {value!r:.60}")
     return x

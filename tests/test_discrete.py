@@ -328,11 +328,11 @@ def test_asymmetric_limits(ctrl):
 @pytest.mark.parametrize(
     "dt, kw, message",
     [
-        (0.0, {}, r"dt must be a finite positive number, got 0\.0"),
-        (-0.01, {}, r"dt must be a finite positive number"),
-        ("abc", {}, r"dt must be a positive real number, got str 'abc'"),
-        (True, {}, r"dt must be a positive real number, got bool True"),
-        (math.nan, {}, r"dt must be a finite positive number, got nan"),
+        (0.0, {}, r"dt must be finite and > 0 \[s\], got 0\.0"),
+        (-0.01, {}, r"dt must be finite and > 0 \[s\]"),
+        ("abc", {}, r"dt must be a number > 0 \[s\], got str 'abc'"),
+        (True, {}, r"dt must be a number > 0 \[s\], got bool True"),
+        (math.nan, {}, r"dt must be finite and > 0 \[s\], got nan"),
         (1e-9, {}, r"dt = 1e-09 s is outside the accepted range \[1e-06, 10\] s"),
         (T, {"torque_limits": "abc"}, r"torque_limits must be None, 'urdf', a positive bound"),
         (T, {"torque_limits": [1.0, 2.0, 3.0]}, r"torque_limits .* got shape \(3,\)"),

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import validation
 from ..errors import ActuationError, ConfigurationError
 
 __all__ = ["BASIN_OUTCOMES", "MAX_GRID_POINTS", "BasinMap", "basin_map"]
@@ -343,18 +344,6 @@ def grid_states(ctrl: Any, grid: Any) -> tuple[np.ndarray, tuple[str, ...], tupl
     return q0, (), ()
 
 
-def _check_positive(name: str, value: Any, unit: str) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        raise ConfigurationError(f"{name} must be a number > 0 {unit}, got {value!r:.60}")
-    try:
-        val = float(value)
-    except OverflowError as exc:
-        raise ConfigurationError(f"{name} must be a finite number {unit}, got a huge int") from exc
-    if not (math.isfinite(val) and val > 0):
-        raise ConfigurationError(f"{name} must be finite and > 0 {unit}, got {value!r}")
-    return val
-
-
 # ---------------------------------------------------------------------------- entry point
 def basin_map(
     ctrl: Any,
@@ -407,8 +396,8 @@ def basin_map(
             f"basin_map needs a controller with .robot and .q_star (PIDPBC, LQR...), got "
             f"{type(ctrl).__name__}"
         )
-    t_final = _check_positive("t_final", t_final, "[s]")
-    tolerance = _check_positive("tolerance", tolerance, "[rad]/[m]")
+    t_final = validation.positive("t_final", t_final, unit="[s]")
+    tolerance = validation.positive("tolerance", tolerance, unit="[rad]/[m]")
     q0, axes, values = grid_states(ctrl, grid)
     if v0 is not None:
         v0 = np.array(robot.check_vector(v0, "v0"))

@@ -101,10 +101,8 @@ def nominal_run(
             f"nominal_run needs a controller with .robot and .q_star (PIDPBC, LQR...), got "
             f"{type(ctrl).__name__} {ctrl!r:.40}"
         )
-    from .basin import _check_positive
-
     step = _nominal_step(step)
-    t_final = _check_positive("t_final", t_final, "[s]")
+    t_final = validation.positive("t_final", t_final, unit="[s]")
     lo, hi = validation.domain(robot, domain)
     if q0 is None:
         q0 = np.clip(ctrl.q_star + step * (hi - lo) / 2.0, lo, hi)

@@ -187,7 +187,7 @@ API_CASES = [
         "controller",
         "pp.PIDPBC(robot, gains, [0.0, 0.0], derivative_filter=(-1.0, 2.0))",
         "GainError",
-        r"derivative_filter a must be a finite positive number, got -1\.0",
+        r"derivative_filter a must be finite and > 0, got -1\.0",
     ),
     (
         "pidpbc_check_class_text",
@@ -231,7 +231,7 @@ API_CASES = [
         "discrete",
         "ctrl.discrete('fast')",
         "ConfigurationError",
-        r"dt must be a positive real number, got str 'fast'",
+        r"dt must be a number > 0 \[s\], got str 'fast'",
     ),
     (
         "discrete_dt_tiny",
