@@ -43,6 +43,10 @@ Q0 = np.array(SCENARIO.q0)
 SETPOINTS = [(t, np.array(q)) for t, q in SCENARIO.setpoints]
 T_FINAL = SCENARIO.t_final
 SIGNALS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
+#: aims: torque / Pinocchio sum (1.), closed loop / zero torque, integration alone (2.)
+AIM_TORQUE, AIM_CLOSED_LOOP = 4.0, 2.0
+#: relative det K threshold of the run with the stop event on
+DET_EVENT = 1e-3
 
 
 class ZeroTorque(pp.PIDPBC):
@@ -128,7 +132,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"   {'ctrl.torque(q, v, z1)':<32} {t_torque * 1e6:8.2f} us")
     print(f"   {'ctrl.evaluate(q, v, z1)':<32} {t_eval * 1e6:8.2f} us   (tau, y_d, det K)")
     print(f"   {'robot.forward_dynamics':<32} {t_fd * 1e6:8.2f} us")
-    print(f"   ratio torque / Pinocchio sum = {t_torque / pin_sum:.2f}   (aim <= 4)")
+    print(f"   ratio torque / Pinocchio sum = {t_torque / pin_sum:.2f}   (aim <= {AIM_TORQUE:g})")
     print(f"   ratio evaluate / Pinocchio sum = {t_eval / pin_sum:.2f}")
     print()
 
@@ -151,7 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for label, c, thr in (
         ("closed loop", ctrl, 0.0),
         ("zero torque", zero, 0.0),
-        ("closed loop, det K event on", ctrl, 1e-3),
+        ("closed loop, det K event on", ctrl, DET_EVENT),
     ):
         wall, traj = _best_run(lambda c=c, thr=thr: run(c, thr), args.run_repeats)
         integ = min(run(c, thr).wall_time for _ in range(args.run_repeats))
@@ -163,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     (_, w_cl, i_cl, tr_cl), (_, w_z, i_z, tr_z), _ = rows
     print("2. 10 s closed-loop run over the same run with zero torque")
-    print(f"   integration alone: ratio {i_cl / i_z:.2f}   (aim <= 2)")
+    print(f"   integration alone: ratio {i_cl / i_z:.2f}   (aim <= {AIM_CLOSED_LOOP:g})")
     print(f"   whole simulate() with {args.n_out} recorded samples: ratio {w_cl / w_z:.2f}")
     per_cl, per_z = i_cl / tr_cl.nfev, i_z / tr_z.nfev
     print(

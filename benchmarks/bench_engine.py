@@ -41,6 +41,8 @@ SETPOINTS = [(t, np.array(q)) for t, q in SCENARIO.setpoints]
 T_FINAL = SCENARIO.t_final
 RTOL, ATOL = 1e-9, 1e-11
 DIAGNOSTICS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
+#: aims: reading the diagnostics (1.), the engine over a bare solve_ivp (2.)
+AIM_DIAGNOSTICS, AIM_ENGINE = 1.3, 1.3
 
 
 def _best(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
@@ -150,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"   n_out=1001, every signal read: {t1001 * 1e3:8.1f} ms"
     )
     print(
-        f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= 1.3); "
+        f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= {AIM_DIAGNOSTICS:g}); "
         f"not read: {t1001_lazy / t2:.2f}"
     )
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
@@ -160,7 +162,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"(nfev {nfev_bare})   final states differ by {err:.2g}"
     )
     print(
-        f"   ratio = {t2 / tb:.2f}   (aim <= 1.3); per evaluation "
+        f"   ratio = {t2 / tb:.2f}   (aim <= {AIM_ENGINE:g}); per evaluation "
         f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us"
     )
 

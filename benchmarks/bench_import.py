@@ -37,6 +37,9 @@ import tempfile
 import time
 from collections.abc import Sequence
 
+#: aims: import pidpbc_pin / import pinocchio (1.), torque / Pinocchio calls (3.)
+AIM_IMPORT, AIM_TORQUE = 2.0, 4.0
+
 _IMPORT = """
 import time
 t0 = time.perf_counter()
@@ -138,7 +141,7 @@ def _imports(python: str, repeats: int, cwd: str) -> None:
     print(f"   (interpreter start-up alone: {wmed['pass'] * 1e3:.1f} ms)")
     print(
         f"   ratio import pidpbc_pin / import pinocchio = "
-        f"{med['pidpbc_pin'] / med['pinocchio']:.2f}   (aim <= 2); whole processes "
+        f"{med['pidpbc_pin'] / med['pinocchio']:.2f}   (aim <= {AIM_IMPORT:g}); whole processes "
         f"{wmed['pidpbc_pin'] / wmed['pinocchio']:.2f}"
     )
 
@@ -179,8 +182,8 @@ def _torque(python: str, cwd: str, number: int, repeats: int) -> None:
         f" us (compiled kernel: {res['have_numba']}), NumPy path {res['numpy'] * 1e6:.2f} us"
     )
     print(
-        f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   (aim <= 4); "
-        f"NumPy path {res['numpy'] / res['pin']:.1f}"
+        f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   "
+        f"(aim <= {AIM_TORQUE:g}); NumPy path {res['numpy'] / res['pin']:.1f}"
     )
 
 

@@ -45,6 +45,8 @@ except ImportError:  # pragma: no cover - reported by main()
     mujoco = None
 
 T = 1e-3
+#: aim of the Pinocchio sampled-data run over the bare MuJoCo loop under the same law (2.)
+AIM_SAMPLED = 2.0
 CASES = {
     pp.SEC_6_2.model: (
         pp.SEC_6_2.gains,
@@ -183,7 +185,8 @@ def bench(name: str, t_final: float, repeats: int) -> dict[str, float]:
         "simulate_mujoco loop / MuJoCo law loop": loop / wall["law"],
         "simulate_mujoco loop / bare loop, PD law": pd_loop_wall / wall["pd_bare"],
         "Pinocchio engine loop / simulate_mujoco loop": pin_loop / loop,
-        "Pinocchio sampled-data / MuJoCo law loop (aim <= 2)": wall["pinocchio"] / wall["law"],
+        f"Pinocchio sampled-data / MuJoCo law loop (aim <= {AIM_SAMPLED:g})": wall["pinocchio"]
+        / wall["law"],
     }
     for k, r in ratios.items():
         print(f"  ratio {k:52s} {r:7.2f}")
