@@ -1,4 +1,9 @@
-"""Shared fixtures: a seeded random generator, smooth random inputs, open-loop simulation."""
+"""Shared fixtures: the bundled robots and the Sec. 6.2 controllers many modules use, a seeded
+random generator, smooth random inputs, open-loop simulation.
+
+The robots and controllers are module-scoped: each test module gets its own (a test may
+change a robot's springs or a controller's caches without reaching another module).
+"""
 
 from __future__ import annotations
 
@@ -9,7 +14,47 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+import pidpbc_pin as pp
+
 SEED = 20180401
+
+
+# ---------------------------------------------------------------------------- robots
+@pytest.fixture(scope="module")
+def incline() -> pp.Robot:
+    """The inclined cart-pendulum of Sec. 6.2 of Romero et al. 2018 (bundled model)."""
+    return pp.load_model(pp.SEC_6_2.model)
+
+
+@pytest.fixture(scope="module")
+def robot() -> pp.Robot:
+    """The inclined cart-pendulum again, under the name the engine's tests use."""
+    return pp.load_model(pp.SEC_6_2.model)
+
+
+@pytest.fixture(scope="module")
+def crane() -> pp.Robot:
+    """The overhead crane (4 DOF, 2 actuated; bundled model)."""
+    return pp.load_model("overhead_crane")
+
+
+# ---------------------------------------------------------------------------- controllers
+@pytest.fixture(scope="module")
+def ctrl(robot: pp.Robot) -> pp.PIDPBC:
+    """The PID-PBC of Sec. 6.2 (the paper's gains, q* = 0) on :func:`robot`."""
+    return pp.SEC_6_2.controller(robot)
+
+
+@pytest.fixture(scope="module")
+def paper(incline: pp.Robot) -> pp.PIDPBC:
+    """The PID-PBC of Sec. 6.2 (the paper's gains, q* = 0) on :func:`incline`."""
+    return pp.SEC_6_2.controller(incline)
+
+
+@pytest.fixture(scope="module")
+def lqr(incline: pp.Robot) -> pp.LQR:
+    """``pp.LQR`` at q* = 0 on :func:`incline` (default weights)."""
+    return pp.LQR(incline, np.zeros(2))
 
 
 @pytest.fixture

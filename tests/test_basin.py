@@ -12,26 +12,10 @@ from pidpbc_pin.analysis.basin import BASIN_OUTCOMES, MAX_GRID_POINTS
 
 matplotlib.use("Agg")
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 #: duration of the map runs [s]
 T_MAP = 8.0
 #: convergence tolerance of the maps [rad]/[m]
 TOL = 1e-3
-
-
-@pytest.fixture(scope="module")
-def incline():
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
-def paper(incline):
-    return pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
-
-
-@pytest.fixture(scope="module")
-def lqr(incline):
-    return pp.LQR(incline, np.zeros(2))
 
 
 @pytest.fixture(scope="module")

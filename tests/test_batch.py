@@ -21,19 +21,8 @@ import pidpbc_pin as pp
 from pidpbc_pin import batch as batch_module
 from pidpbc_pin.errors import ConfigurationError
 
-PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 #: short runs: the point is equality and bookkeeping, not the motion
 SHORT = {"t_final": 1.5, "n_out": 7}
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
-def ctrl(robot):
-    return pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
 
 
 @pytest.fixture(scope="module")

@@ -59,11 +59,6 @@ T_A, T_B = 0.0, 0.6
 
 
 @pytest.fixture(scope="module")
-def robot() -> pp.Robot:
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
 def traj(robot):
     gains = pp.Gains(ke=5.0, ka=50.0, ku=-450.0, KP=1.0, KI=2.0, KD=0.1)
     ctrl = pp.PIDPBC(robot, gains, np.zeros(2), cancel_potential=False)

@@ -12,16 +12,11 @@ import pytest
 import pidpbc_pin as pp
 from pidpbc_pin.analysis.compare import _overshoot, _scale_xml, mismatched_plants
 
-PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-DOMAIN = {"pendulum": (-0.3, 0.9)}
+PAPER_GAINS = pp.SEC_6_2.gains
+DOMAIN = dict(pp.SEC_6_2.operating_range)
 Q0 = [0.2, -0.3]
 #: relative agreement of a scaled plant's M and V with factor x the model's
 TOL_SCALED = 1e-12
-
-
-@pytest.fixture(scope="module")
-def incline():
-    return pp.load_model("cart_pendulum_incline")
 
 
 @pytest.fixture(scope="module")

@@ -24,11 +24,6 @@ TOL_IDENTITY = 1e-9
 TOL_FD = 1e-5
 
 
-@pytest.fixture(scope="module")
-def incline():
-    return pp.load_model("cart_pendulum_incline")
-
-
 def _states(robot, rng, count=5, vscale=1.0):
     lo, hi = robot.default_domain()
     for _ in range(count):

@@ -26,7 +26,7 @@ from pidpbc_pin.errors import ConfigurationError, EquilibriumError, GainError
 
 PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
-Q0 = np.array([math.radians(20.0), -0.6])
+Q0 = np.array(pp.SEC_6_2.q0)
 T = 0.01
 
 #: stepper vs engine on the same (q, v): |tau_step - tau_engine| / (1 + |tau_engine|); zero,
@@ -34,16 +34,6 @@ T = 0.01
 TOL_REPLAY = 0.0
 #: final regulation error [rad], [m] of the saturated closed loop after 20 s
 TOL_FINAL = 1e-3
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
-def ctrl(robot):
-    return pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
 
 
 def _ticks(traj, dt: float) -> list[int]:

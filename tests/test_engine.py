@@ -27,16 +27,6 @@ TOL_ENERGY = 1e-7
 TOL_OFFSET = 1e-6
 
 
-@pytest.fixture(scope="module")
-def robot():
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
-def ctrl(robot):
-    return pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
-
-
 class PD:
     """A user's own controller: PID on the actuated coordinates, written in a few lines.
 

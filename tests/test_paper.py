@@ -36,11 +36,6 @@ TOL_DOTU = 1e-6
 TOL_U_HD = 1e-8
 
 
-@pytest.fixture(scope="module")
-def robot():
-    return pp.load_model("cart_pendulum_incline")
-
-
 def _operating_domain(traj):
     """Bounding box of the configurations a run visits."""
     return traj.q.min(axis=0), traj.q.max(axis=0)

@@ -24,21 +24,6 @@ TOL_BANK = 1e-10
 
 
 @pytest.fixture(scope="module")
-def incline():
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
-def crane():
-    return pp.load_model("overhead_crane")
-
-
-@pytest.fixture(scope="module")
-def paper(incline):
-    return pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
-
-
-@pytest.fixture(scope="module")
 def crane_ctrl(crane):
     return pp.PIDPBC(crane, CRANE_GAINS, np.array([0.0, 0.0, 0.2, -0.1]))
 
@@ -189,11 +174,6 @@ def test_empty_when_A7_fails_at_the_equilibrium(incline):
 
 
 # ---------------------------------------------------------------------------- the LQR
-@pytest.fixture(scope="module")
-def lqr(incline):
-    return pp.LQR(incline, np.zeros(2))
-
-
 def test_lqr_region_is_the_ellipsoid_in_the_domain(lqr):
     roa = pp.region_of_attraction(lqr, samples=512, seed=0)
     assert roa.lyapunov.startswith("x^T P x") and not roa.empty

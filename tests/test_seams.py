@@ -36,16 +36,6 @@ def _permuted_spring_robot():
     )
 
 
-@pytest.fixture(scope="module")
-def crane():
-    return pp.load_model("overhead_crane")
-
-
-@pytest.fixture(scope="module")
-def incline():
-    return pp.load_model("cart_pendulum_incline")
-
-
 # ---------------------------------------------------------------------------- Robot surface
 @pytest.mark.parametrize("make", [lambda: pp.load_model("overhead_crane"), _permuted_spring_robot])
 def test_terms_equal_the_checked_methods(make):

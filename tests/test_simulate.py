@@ -36,16 +36,6 @@ TOL_HD_INTEGRATED = 1e-10
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
-def ctrl(robot):
-    return pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
-
-
-@pytest.fixture(scope="module")
 def run_change(ctrl):
     """3 s run with q_a* changing from 0 to -0.3 m at t = 1.5 s (Sec. 6.2 compressed)."""
     return pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], n_out=61)

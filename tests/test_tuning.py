@@ -29,11 +29,6 @@ TOL_CONVERGED = 1e-5
 
 
 @pytest.fixture(scope="module")
-def incline():
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
 def sec62(incline):
     """Tuned on the operating domain of Sec. 6.2 with a budget that finds the optimum."""
     return pp.tune_gains(

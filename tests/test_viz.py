@@ -117,16 +117,6 @@ def make_trajectory(
 
 
 @pytest.fixture(scope="module")
-def incline() -> pp.Robot:
-    return pp.load_model("cart_pendulum_incline")
-
-
-@pytest.fixture(scope="module")
-def crane() -> pp.Robot:
-    return pp.load_model("overhead_crane")
-
-
-@pytest.fixture(scope="module")
 def double_pendulum() -> pp.Robot:
     return pp.Robot.from_example_robot_data("double_pendulum", actuated=["joint1"])
 
