@@ -29,11 +29,11 @@ from __future__ import annotations
 import argparse
 import math
 import time
-import timeit
 from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
+from _timing import best_run, mean_call
 
 import pidpbc_pin as pp
 
@@ -61,22 +61,6 @@ class ZeroTorque(pp.PIDPBC):
 
     def with_setpoint(self, q_star):
         return ZeroTorque(self.robot, self.gains, q_star, _report=self.report)
-
-
-def _best(fn, number: int, repeats: int) -> float:
-    """Minimum over repeats of the mean time of one call [s]."""
-    return min(timeit.repeat(fn, number=number, repeat=repeats)) / number
-
-
-def _best_run(fn, repeats: int):
-    best_wall, best_traj = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        traj = fn()
-        wall = time.perf_counter() - t0
-        if wall < best_wall:
-            best_wall, best_traj = wall, traj
-    return best_wall, best_traj
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -110,19 +94,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     # ---------------------------------------------------------------- 1. torque vs Pinocchio
     ctrl.torque(q, v, z1)  # compile / warm up
     costs = {
-        "pin.crba": _best(lambda: pin.crba(model, data, qp), args.number, args.repeats),
-        "pin.computeCoriolisMatrix": _best(
+        "pin.crba": mean_call(lambda: pin.crba(model, data, qp), args.number, args.repeats),
+        "pin.computeCoriolisMatrix": mean_call(
             lambda: pin.computeCoriolisMatrix(model, data, qp, v), args.number, args.repeats
         ),
-        "pin.computeGeneralizedGravity": _best(
+        "pin.computeGeneralizedGravity": mean_call(
             lambda: pin.computeGeneralizedGravity(model, data, qp), args.number, args.repeats
         ),
-        "pin.aba": _best(lambda: pin.aba(model, data, qp, v, tau_full), args.number, args.repeats),
+        "pin.aba": mean_call(
+            lambda: pin.aba(model, data, qp, v, tau_full), args.number, args.repeats
+        ),
     }
     pin_sum = sum(costs.values())
-    t_torque = _best(lambda: ctrl.torque(q, v, z1), args.number, args.repeats)
-    t_eval = _best(lambda: ctrl.evaluate(q, v, z1), args.number, args.repeats)
-    t_fd = _best(
+    t_torque = mean_call(lambda: ctrl.torque(q, v, z1), args.number, args.repeats)
+    t_eval = mean_call(lambda: ctrl.evaluate(q, v, z1), args.number, args.repeats)
+    t_fd = mean_call(
         lambda: robot.forward_dynamics(q, v, tau_full[robot.s :]), args.number, args.repeats
     )
     print("1. one torque evaluation against the Pinocchio calls it needs (same state)")
@@ -157,7 +143,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("zero torque", zero, 0.0),
         ("closed loop, det K event on", ctrl, DET_EVENT),
     ):
-        wall, traj = _best_run(lambda c=c, thr=thr: run(c, thr), args.run_repeats)
+        wall, traj = best_run(lambda c=c, thr=thr: run(c, thr), args.run_repeats)
         integ = min(run(c, thr).wall_time for _ in range(args.run_repeats))
         rows.append((label, wall, integ, traj))
         print(

@@ -19,11 +19,11 @@ Usage::
 from __future__ import annotations
 
 import argparse
-import timeit
 from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
+from _timing import mean_call
 
 import pidpbc_pin as pp
 from pidpbc_pin import _kernels
@@ -41,11 +41,6 @@ CASES = {
 DT = 0.01
 
 
-def _best(fn, number: int, repeats: int) -> float:
-    """Minimum over repeats of the mean time of one call [s]."""
-    return min(timeit.repeat(fn, number=number, repeat=repeats)) / number
-
-
 def _measure(name: str, number: int, repeats: int) -> None:
     gains, q0 = CASES[name]
     robot = pp.load_model(name)
@@ -59,16 +54,16 @@ def _measure(name: str, number: int, repeats: int) -> None:
     model, data = own.model, own.data
     qp = own.configuration(q)
     pin_cost = (
-        _best(lambda: pin.crba(model, data, qp), number, repeats)
-        + _best(lambda: pin.computeCoriolisMatrix(model, data, qp, v), number, repeats)
-        + _best(lambda: pin.computeGeneralizedGravity(model, data, qp), number, repeats)
+        mean_call(lambda: pin.crba(model, data, qp), number, repeats)
+        + mean_call(lambda: pin.computeCoriolisMatrix(model, data, qp, v), number, repeats)
+        + mean_call(lambda: pin.computeGeneralizedGravity(model, data, qp), number, repeats)
     )
-    t_step = _best(lambda: stepper.step(q, v), number, repeats)
+    t_step = mean_call(lambda: stepper.step(q, v), number, repeats)
     tau = float(np.max(np.abs(stepper.step(q, v))))
     sat = ctrl.discrete(DT, torque_limits=0.5 * tau)
     sat.reset(q0)
     sat.step(q, v)
-    t_sat = _best(lambda: sat.step(q, v), number, repeats)
+    t_sat = mean_call(lambda: sat.step(q, v), number, repeats)
     assert sat.saturated
     print(f"{name} (n = {robot.n}, m = {robot.m}):")
     print(f"  step                       {1e6 * t_step:8.2f} us")

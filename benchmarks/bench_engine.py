@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
+from _timing import best_run
 
 import pidpbc_pin as pp
 
@@ -43,17 +43,6 @@ RTOL, ATOL = 1e-9, 1e-11
 DIAGNOSTICS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
 #: aims: reading the diagnostics (1.), the engine over a bare solve_ivp (2.)
 AIM_DIAGNOSTICS, AIM_ENGINE = 1.3, 1.3
-
-
-def _best(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
-    best, out = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        res = fn()
-        dt = time.perf_counter() - t0
-        if dt < best:
-            best, out = dt, res
-    return best, out
 
 
 def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
@@ -138,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ("read", run_and_read),
             ("bare", lambda: _bare_solve_ivp(ctrl)),
         ):
-            dt, res = _best(fn, 1)
+            dt, res = best_run(fn, 1)
             if dt < best[key]:
                 best[key] = dt
                 if key == "2":
@@ -166,7 +155,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us"
     )
 
-    ts, trs = _best(lambda: run(2, control_period=1e-3), max(1, args.repeats // 3))
+    ts, trs = best_run(lambda: run(2, control_period=1e-3), max(1, args.repeats // 3))
     print("3. sampled data at 1 kHz, 10 s")
     print(
         f"   {ts * 1e3:8.1f} ms, real-time factor {T_FINAL / ts:.1f}x, nfev {trs.nfev} "

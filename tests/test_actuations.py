@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,25 +12,8 @@ import pidpbc_pin as pp
 from pidpbc_pin import cli
 from pidpbc_pin.analysis.actuations import MAX_SUBSETS, subset_count
 
-FURUTA = """<?xml version="1.0"?>
-<robot name="furuta">
-  <link name="base"/>
-  <link name="arm">
-    <inertial><origin xyz="0.1 0 0"/><mass value="0.1"/>
-      <inertia ixx="1e-5" ixy="0" ixz="0" iyy="3.4e-4" iyz="0" izz="3.4e-4"/></inertial>
-  </link>
-  <joint name="arm" type="continuous">
-    <parent link="base"/><child link="arm"/><origin xyz="0 0 0.3"/><axis xyz="0 0 1"/>
-  </joint>
-  <link name="pendulum">
-    <inertial><origin xyz="0 0 0.15"/><mass value="0.05"/>
-      <inertia ixx="3.8e-4" ixy="0" ixz="0" iyy="3.8e-4" iyz="0" izz="1e-6"/></inertial>
-  </link>
-  <joint name="pendulum" type="continuous">
-    <parent link="arm"/><child link="pendulum"/><origin xyz="0.2 0 0"/><axis xyz="1 0 0"/>
-  </joint>
-</robot>
-"""
+#: A Furuta pendulum: the arm's inertia m_aa depends on the pendulum angle (A3 fails).
+FURUTA = (Path(__file__).parent / "data" / "furuta.urdf").read_text()
 
 
 def chain(n: int) -> str:

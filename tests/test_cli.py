@@ -31,25 +31,7 @@ Q0_PAPER = tuple(map(repr, pp.SEC_6_2.q0))  # (20 deg, -0.6 m)
 TOL_SAME_RUN = 1e-12
 
 #: A Furuta pendulum: the arm's inertia m_aa depends on the pendulum angle (A3 fails).
-FURUTA_URDF = """<?xml version="1.0"?>
-<robot name="furuta">
-  <link name="base"/>
-  <link name="arm">
-    <inertial><origin xyz="0.1 0 0"/><mass value="0.1"/>
-      <inertia ixx="1e-5" ixy="0" ixz="0" iyy="3.4e-4" iyz="0" izz="3.4e-4"/></inertial>
-  </link>
-  <joint name="arm" type="continuous">
-    <parent link="base"/><child link="arm"/><origin xyz="0 0 0.3"/><axis xyz="0 0 1"/>
-  </joint>
-  <link name="pendulum">
-    <inertial><origin xyz="0 0 0.15"/><mass value="0.05"/>
-      <inertia ixx="3.8e-4" ixy="0" ixz="0" iyy="3.8e-4" iyz="0" izz="1e-6"/></inertial>
-  </link>
-  <joint name="pendulum" type="continuous">
-    <parent link="arm"/><child link="pendulum"/><origin xyz="0.2 0 0"/><axis xyz="1 0 0"/>
-  </joint>
-</robot>
-"""
+FURUTA_URDF = (Path(__file__).parent / "data" / "furuta.urdf").read_text()
 
 
 def run_main(capsys, *args: str) -> tuple[int, str, str]:
