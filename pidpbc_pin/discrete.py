@@ -351,7 +351,8 @@ class DiscretePIDPBC:
         if self._y_prev is None:  # no integration at the first tick: z1 = z1_pid
             return z1_pid, tau_pid, False
         terms = self._dynamics(q, v) if self._fast else None
-        if np.array_equal(self._z1, self._z1_pid):  # in step: the same update, the same torque
+        if np.array_equal(self._z1, self._z1_pid):  # the applied integrator is the paper's:
+            # its update and its torque are the tick's
             z1_new, tau_new = z1_pid, tau_pid
         else:
             z1_new = self._ctrl.tustin(self._z1, self._y_prev, y, self.dt)
@@ -367,7 +368,8 @@ class DiscretePIDPBC:
         return self._ctrl.robot.check_vector(x, what)
 
     def _dynamics(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
-        """(M upper, C, gravity, tangent v) from one call each of crba, Coriolis, gravity."""
+        """(M upper triangle, C, gravity, spring force) from one call each of crba, Coriolis,
+        gravity."""
         return self._ctrl.robot.pinocchio_terms(q, v)
 
     def _kernel(self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray) -> tuple[Any, ...]:
