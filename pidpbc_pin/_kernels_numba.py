@@ -253,3 +253,22 @@ def _rk4_finish(q, v, v2, v3, v4, a1, a2, a3, a4, h6, idx):
 rk4_gather = _rk4_gather
 rk4_stage = _rk4_stage
 rk4_finish = _rk4_finish
+
+
+# ---------------------------------------------------------------------- a sampled-data tick
+@_njit
+def _sampled_tick_packed(
+    M_upper, Cp, g_pin, spring_grad, idx, v, z_prev, y_prev, half_T, params, gains
+):
+    """One tick of the sampled-data PID (``PIDPBC.sampled_update``, exact derivative) in one
+    call: y_{d,k} from the torque kernel at z_{k-1} (y_d does not depend on z1), Tustin's
+    update z_k = z_{k-1} + T/2 (y_{d,k-1} + y_{d,k}) in the arithmetic of ``PIDPBC.tustin``
+    (``half_T`` = 0.5 T), and the torque at z_k. Returns (tau, det K, z_k, y_{d,k}): those of
+    two kernel calls around ``PIDPBC.tustin``, bit for bit, at one call's dispatch cost."""
+    _, _, y = _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z_prev, params, gains)
+    z = z_prev + half_T * (y_prev + y)
+    tau, detK, _ = _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z, params, gains)
+    return tau, detK, z, y
+
+
+sampled_tick_packed = _sampled_tick_packed

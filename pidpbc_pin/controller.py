@@ -1027,9 +1027,10 @@ class PIDPBC:
 
             z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}).
 
-        The one update of the integrator behind :meth:`sampled_update` (every path of it) and
+        The one update of the integrator behind :meth:`sampled_update` and
         :class:`~pidpbc_pin.discrete.DiscretePIDPBC` (the paper's integrator and the applied
-        one of its anti-windup); a new array.
+        one of its anti-windup); the compiled tick of the fast path does the same arithmetic
+        (tested bit for bit). Returns a new array.
         """
         return z + 0.5 * period * (y_prev + y)
 
@@ -1081,6 +1082,8 @@ class PIDPBC:
             z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
             fast = self._sampled_law()
             if fast is not None:
+                if memory is not None:  # the compiled tick takes a float64 vector
+                    memory = np.ascontiguousarray(memory, dtype=float)
                 return fast(q, v, z_prev, T, memory)
             tau, detK, y_k = self._torque_exact(q, v, z_prev)
             if memory is not None:
@@ -1106,8 +1109,9 @@ class PIDPBC:
 
     def _sampled_law(self) -> Any:
         """A tick of the exact-derivative integrator form from one pass over the dynamics
-        (``pin.crba``, Coriolis, gravity) and two calls of the compiled kernel: the first
-        gives :math:`y_{d,k}` (independent of z1), the second tau at Tustin's updated z1.
+        (``pin.crba``, Coriolis, gravity) and one compiled call (``sampled_tick_packed``)
+        running the torque kernel twice: the first gives :math:`y_{d,k}` (independent of z1),
+        the second tau at Tustin's updated z1.
         ``None`` where that path does not apply (no Numba, springs, nq != nv, a subclass
         overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
         cached = self.__dict__.get("_sampled_fast", False)
@@ -1125,11 +1129,14 @@ class PIDPBC:
         ):
             self.__dict__["_sampled_fast"] = None
             return None
+        from . import _kernels_numba  # loaded: the compiled kernel is
+
+        tick = _kernels_numba.sampled_tick_packed
         model, data, idx, zero = robot.model, robot.data, robot.velocity_index, self._zero_n
         inv = robot.tangent_index
         params, gains, floor = self._kparams, self._kgains, self._det_floor
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
-        gravity, tustin = pin.computeGeneralizedGravity, self.tustin
+        gravity = pin.computeGeneralizedGravity
 
         def law(
             q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: Any
@@ -1138,10 +1145,10 @@ class PIDPBC:
             Mu = crba(model, data, qp)
             C = coriolis(model, data, qp, vp)
             g = gravity(model, data, qp)
-            tau, detK, y_k = kernel(Mu, C, g, zero, idx, v, z, params, gains)
-            if memory is not None:
-                z = tustin(z, memory, y_k, T)
-                tau, detK, _ = kernel(Mu, C, g, zero, idx, v, z, params, gains)
+            if memory is None:  # the first tick: no update
+                tau, detK, y_k = kernel(Mu, C, g, zero, idx, v, z, params, gains)
+            else:  # the kernel at z_{k-1} (for y_k), PIDPBC.tustin, the kernel at z_k
+                tau, detK, z, y_k = tick(Mu, C, g, zero, idx, v, z, memory, 0.5 * T, params, gains)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), float(detK))  # for stop_margin
