@@ -29,19 +29,24 @@ from __future__ import annotations
 import argparse
 import math
 import time
-import timeit
 from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
+from _timing import best_run, mean_call
 
 import pidpbc_pin as pp
 
-GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-Q0 = np.array([math.radians(20.0), -0.6])
-SETPOINTS = [(5.0, [-0.3])]
-T_FINAL = 10.0
+SCENARIO = pp.SEC_6_2
+GAINS = SCENARIO.gains
+Q0 = np.array(SCENARIO.q0)
+SETPOINTS = [(t, np.array(q)) for t, q in SCENARIO.setpoints]
+T_FINAL = SCENARIO.t_final
 SIGNALS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
+#: aims: torque / Pinocchio sum (1.), closed loop / zero torque, integration alone (2.)
+AIM_TORQUE, AIM_CLOSED_LOOP = 4.0, 2.0
+#: relative det K threshold of the run with the stop event on
+DET_EVENT = 1e-3
 
 
 class ZeroTorque(pp.PIDPBC):
@@ -58,22 +63,6 @@ class ZeroTorque(pp.PIDPBC):
         return ZeroTorque(self.robot, self.gains, q_star, _report=self.report)
 
 
-def _best(fn, number: int, repeats: int) -> float:
-    """Minimum over repeats of the mean time of one call [s]."""
-    return min(timeit.repeat(fn, number=number, repeat=repeats)) / number
-
-
-def _best_run(fn, repeats: int):
-    best_wall, best_traj = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        traj = fn()
-        wall = time.perf_counter() - t0
-        if wall < best_wall:
-            best_wall, best_traj = wall, traj
-    return best_wall, best_traj
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=7, help="timeit repeats (min is kept)")
@@ -82,8 +71,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--n-out", type=int, default=1001, help="recorded samples per run")
     args = ap.parse_args(argv)
 
-    robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, GAINS, np.zeros(2))
+    robot = SCENARIO.robot()
+    ctrl = SCENARIO.controller(robot)
     ref = pp.simulate(ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=101)
     k = 3  # a state in the transient (t = 0.3 s), not a rest point
     q, v, z1 = ref.q[k].copy(), ref.v[k].copy(), ref.z1[k].copy()
@@ -105,19 +94,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     # ---------------------------------------------------------------- 1. torque vs Pinocchio
     ctrl.torque(q, v, z1)  # compile / warm up
     costs = {
-        "pin.crba": _best(lambda: pin.crba(model, data, qp), args.number, args.repeats),
-        "pin.computeCoriolisMatrix": _best(
+        "pin.crba": mean_call(lambda: pin.crba(model, data, qp), args.number, args.repeats),
+        "pin.computeCoriolisMatrix": mean_call(
             lambda: pin.computeCoriolisMatrix(model, data, qp, v), args.number, args.repeats
         ),
-        "pin.computeGeneralizedGravity": _best(
+        "pin.computeGeneralizedGravity": mean_call(
             lambda: pin.computeGeneralizedGravity(model, data, qp), args.number, args.repeats
         ),
-        "pin.aba": _best(lambda: pin.aba(model, data, qp, v, tau_full), args.number, args.repeats),
+        "pin.aba": mean_call(
+            lambda: pin.aba(model, data, qp, v, tau_full), args.number, args.repeats
+        ),
     }
     pin_sum = sum(costs.values())
-    t_torque = _best(lambda: ctrl.torque(q, v, z1), args.number, args.repeats)
-    t_eval = _best(lambda: ctrl.evaluate(q, v, z1), args.number, args.repeats)
-    t_fd = _best(
+    t_torque = mean_call(lambda: ctrl.torque(q, v, z1), args.number, args.repeats)
+    t_eval = mean_call(lambda: ctrl.evaluate(q, v, z1), args.number, args.repeats)
+    t_fd = mean_call(
         lambda: robot.forward_dynamics(q, v, tau_full[robot.s :]), args.number, args.repeats
     )
     print("1. one torque evaluation against the Pinocchio calls it needs (same state)")
@@ -127,12 +118,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"   {'ctrl.torque(q, v, z1)':<32} {t_torque * 1e6:8.2f} us")
     print(f"   {'ctrl.evaluate(q, v, z1)':<32} {t_eval * 1e6:8.2f} us   (tau, y_d, det K)")
     print(f"   {'robot.forward_dynamics':<32} {t_fd * 1e6:8.2f} us")
-    print(f"   ratio torque / Pinocchio sum = {t_torque / pin_sum:.2f}   (aim <= 4)")
+    print(f"   ratio torque / Pinocchio sum = {t_torque / pin_sum:.2f}   (aim <= {AIM_TORQUE:g})")
     print(f"   ratio evaluate / Pinocchio sum = {t_eval / pin_sum:.2f}")
     print()
 
     # ---------------------------------------------------------------- 2. closed loop vs zero
-    zero = ZeroTorque(robot, GAINS, np.zeros(2), _report=ctrl.report)
+    zero = ZeroTorque(robot, GAINS, ctrl.q_star, _report=ctrl.report)
 
     def run(c, det_threshold):
         return pp.simulate(
@@ -150,9 +141,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for label, c, thr in (
         ("closed loop", ctrl, 0.0),
         ("zero torque", zero, 0.0),
-        ("closed loop, det K event on", ctrl, 1e-3),
+        ("closed loop, det K event on", ctrl, DET_EVENT),
     ):
-        wall, traj = _best_run(lambda c=c, thr=thr: run(c, thr), args.run_repeats)
+        wall, traj = best_run(lambda c=c, thr=thr: run(c, thr), args.run_repeats)
         integ = min(run(c, thr).wall_time for _ in range(args.run_repeats))
         rows.append((label, wall, integ, traj))
         print(
@@ -162,7 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
     (_, w_cl, i_cl, tr_cl), (_, w_z, i_z, tr_z), _ = rows
     print("2. 10 s closed-loop run over the same run with zero torque")
-    print(f"   integration alone: ratio {i_cl / i_z:.2f}   (aim <= 2)")
+    print(f"   integration alone: ratio {i_cl / i_z:.2f}   (aim <= {AIM_CLOSED_LOOP:g})")
     print(f"   whole simulate() with {args.n_out} recorded samples: ratio {w_cl / w_z:.2f}")
     per_cl, per_z = i_cl / tr_cl.nfev, i_z / tr_z.nfev
     print(

@@ -27,31 +27,22 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
 import pinocchio as pin
+from _timing import best_run
 
 import pidpbc_pin as pp
 
-GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
-Q0 = np.array([math.radians(20.0), -0.6])
-SETPOINTS = [(5.0, [-0.3])]
-T_FINAL = 10.0
+SCENARIO = pp.SEC_6_2
+Q0 = np.array(SCENARIO.q0)
+SETPOINTS = [(t, np.array(q)) for t, q in SCENARIO.setpoints]
+T_FINAL = SCENARIO.t_final
 RTOL, ATOL = 1e-9, 1e-11
 DIAGNOSTICS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
-
-
-def _best(fn: Callable[[], object], repeats: int) -> tuple[float, object]:
-    best, out = math.inf, None
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        res = fn()
-        dt = time.perf_counter() - t0
-        if dt < best:
-            best, out = dt, res
-    return best, out
+#: aims: reading the diagnostics (1.), the engine over a bare solve_ivp (2.)
+AIM_DIAGNOSTICS, AIM_ENGINE = 1.3, 1.3
 
 
 def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
@@ -68,14 +59,15 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
     robot = ctrl.robot
     model, data = robot.model, robot.data
     n, s = robot.n, robot.s
-    idx = robot._idx
+    idx = robot.velocity_index
     spring = np.zeros(n)
-    c2 = ctrl.with_setpoint(np.array([0.0, -0.3]))
+    ((t_switch, q_switch),) = SETPOINTS
+    c2 = ctrl.with_setpoint(q_switch)
     gen = np.zeros(n)
     count = [0]
 
     def rhs_of(c: pp.PIDPBC) -> Callable[[float, np.ndarray], np.ndarray]:
-        params, gains = c._kparams, c._kgains
+        params, gains = c.kernel_parameters
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             count[0] += 1
@@ -93,10 +85,10 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
     x0 = np.zeros(2 * n + robot.m)
     x0[idx] = Q0
     x0[2 * n :] = ctrl.initial_integrator(Q0)
-    a = solve_ivp(rhs_of(ctrl), (0.0, 5.0), x0, method="DOP853", rtol=RTOL, atol=ATOL)
+    a = solve_ivp(rhs_of(ctrl), (0.0, t_switch), x0, method="DOP853", rtol=RTOL, atol=ATOL)
     x1 = a.y[:, -1].copy()
     x1[2 * n :] = ctrl.state_jump(c2, x1[2 * n :])
-    b = solve_ivp(rhs_of(c2), (5.0, T_FINAL), x1, method="DOP853", rtol=RTOL, atol=ATOL)
+    b = solve_ivp(rhs_of(c2), (t_switch, T_FINAL), x1, method="DOP853", rtol=RTOL, atol=ATOL)
     xf = b.y[:, -1]
     return np.concatenate([xf[:n][idx], xf[n : 2 * n][idx]]), count[0]
 
@@ -105,8 +97,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (min kept)")
     args = ap.parse_args(argv)
-    robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, GAINS, np.zeros(2))
+    ctrl = SCENARIO.controller()
     from pidpbc_pin import _kernels
 
     if _kernels.torque_exact_compiled is None:
@@ -136,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ("read", run_and_read),
             ("bare", lambda: _bare_solve_ivp(ctrl)),
         ):
-            dt, res = _best(fn, 1)
+            dt, res = best_run(fn, 1)
             if dt < best[key]:
                 best[key] = dt
                 if key == "2":
@@ -150,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"   n_out=1001, every signal read: {t1001 * 1e3:8.1f} ms"
     )
     print(
-        f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= 1.3); "
+        f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= {AIM_DIAGNOSTICS:g}); "
         f"not read: {t1001_lazy / t2:.2f}"
     )
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
@@ -160,11 +151,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"(nfev {nfev_bare})   final states differ by {err:.2g}"
     )
     print(
-        f"   ratio = {t2 / tb:.2f}   (aim <= 1.3); per evaluation "
+        f"   ratio = {t2 / tb:.2f}   (aim <= {AIM_ENGINE:g}); per evaluation "
         f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us"
     )
 
-    ts, trs = _best(lambda: run(2, control_period=1e-3), max(1, args.repeats // 3))
+    ts, trs = best_run(lambda: run(2, control_period=1e-3), max(1, args.repeats // 3))
     print("3. sampled data at 1 kHz, 10 s")
     print(
         f"   {ts * 1e3:8.1f} ms, real-time factor {T_FINAL / ts:.1f}x, nfev {trs.nfev} "

@@ -45,10 +45,12 @@ except ImportError:  # pragma: no cover - reported by main()
     mujoco = None
 
 T = 1e-3
+#: aim of the Pinocchio sampled-data run over the bare MuJoCo loop under the same law (2.)
+AIM_SAMPLED = 2.0
 CASES = {
-    "cart_pendulum_incline": (
-        pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1),
-        [math.radians(20.0), -0.6],
+    pp.SEC_6_2.model: (
+        pp.SEC_6_2.gains,
+        list(pp.SEC_6_2.q0),
     ),
     "overhead_crane": (
         pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
@@ -70,7 +72,7 @@ def mujoco_law_loop(plant: MujocoPlant, ctrl: pp.PIDPBC, q0: np.ndarray, ticks: 
     """A bare 1 kHz MuJoCo loop under the PID-PBC: per tick the controller's own
     ``sampled_update`` (Tustin on z1, the torque at the new z1), then ``mj_step``."""
     m, d = plant.model, plant.data
-    qi, di, act = plant.qpos_index, plant.dof_index, plant._act
+    qi, di, act = plant.qpos_index, plant.dof_index, plant.actuated_dof
     plant.reset(q0)
     xi = ctrl.initial_state(q0, np.zeros(plant.robot.n))
     memory = None
@@ -99,7 +101,7 @@ class PD:
 def pd_loop(plant: MujocoPlant, pd: PD, q0: np.ndarray, ticks: int) -> None:
     """The bare MuJoCo loop under the PD law."""
     m, d = plant.model, plant.data
-    qi, di, act = plant.qpos_index, plant.dof_index, plant._act
+    qi, di, act = plant.qpos_index, plant.dof_index, plant.actuated_dof
     plant.reset(q0)
     for _ in range(ticks):
         d.qfrc_applied[act] = pd.control(d.qpos[qi], d.qvel[di], pd._zero)[0]
@@ -183,7 +185,8 @@ def bench(name: str, t_final: float, repeats: int) -> dict[str, float]:
         "simulate_mujoco loop / MuJoCo law loop": loop / wall["law"],
         "simulate_mujoco loop / bare loop, PD law": pd_loop_wall / wall["pd_bare"],
         "Pinocchio engine loop / simulate_mujoco loop": pin_loop / loop,
-        "Pinocchio sampled-data / MuJoCo law loop (aim <= 2)": wall["pinocchio"] / wall["law"],
+        f"Pinocchio sampled-data / MuJoCo law loop (aim <= {AIM_SAMPLED:g})": wall["pinocchio"]
+        / wall["law"],
     }
     for k, r in ratios.items():
         print(f"  ratio {k:52s} {r:7.2f}")

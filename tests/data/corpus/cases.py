@@ -16,6 +16,10 @@ as expected failures while that module does not yet refuse them.
 
 from __future__ import annotations
 
+from pidpbc_pin.scenarios import SEC_6_2
+
+#: valid ``--gains`` (those of Sec. 6.2) for the cases that test another argument
+GAINS = SEC_6_2.cli_gains()
 SIM = ("simulate", "cart_pendulum_incline", "--q-star", "0", "0", "--t-final", "0.2", "--quiet")
 
 API_CASES = [
@@ -183,7 +187,7 @@ API_CASES = [
         "controller",
         "pp.PIDPBC(robot, gains, [0.0, 0.0], derivative_filter=(-1.0, 2.0))",
         "GainError",
-        r"derivative_filter a must be a finite positive number, got -1\.0",
+        r"derivative_filter a must be finite and > 0, got -1\.0",
     ),
     (
         "pidpbc_check_class_text",
@@ -227,7 +231,7 @@ API_CASES = [
         "discrete",
         "ctrl.discrete('fast')",
         "ConfigurationError",
-        r"dt must be a positive real number, got str 'fast'",
+        r"dt must be a number > 0 \[s\], got str 'fast'",
     ),
     (
         "discrete_dt_tiny",
@@ -479,20 +483,20 @@ CLI_CASES = [
     (
         "out_empty",
         "cli",
-        (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", ""),
+        (*SIM, "--gains", GAINS, "--out", ""),
         r"--out is empty \(''\); give an output directory",
     ),
-    ("out_blank", "cli", (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", "  "), r"--out is empty"),
+    ("out_blank", "cli", (*SIM, "--gains", GAINS, "--out", "  "), r"--out is empty"),
     (
         "out_is_a_file",
         "cli",
-        (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", "{tmp}/a_file"),
+        (*SIM, "--gains", GAINS, "--out", "{tmp}/a_file"),
         r"cannot create the output directory '.*a_file'",
     ),
     (
         "out_under_a_file",
         "cli",
-        (*SIM, "--gains", "ke=5,ka=50,ku=-500", "--out", "{tmp}/a_file/o"),
+        (*SIM, "--gains", GAINS, "--out", "{tmp}/a_file/o"),
         r"cannot create the output directory '.*a_file/o'",
     ),
 ]
