@@ -1,11 +1,27 @@
-"""The PID-PBC's recorded signals at many samples at once (``PIDPBC.diagnostics``).
+"""The PID-PBC's recorded signals at many samples at once (``PIDPBC.signal_batch``).
 
-The same formulas as ``PIDPBC.y_d``, ``nonlinear_gain`` (eq. (15) [bark0]), ``desired_inertia``
-(eq. (32) [mdph]), ``desired_potential`` (eq. (34) [vdph]), ``lyapunov`` (eq. (33) [tilhd]),
-``storage`` (eq. (28) [u])
-and ``input_u`` (eq. (4) [utau]), evaluated over N samples with one ``pin.crba``, one
-``pin.computeGeneralizedGravity`` and one or two ``pin.computePotentialEnergy`` per sample
-and batched NumPy for the rest. V_N(q_u) comes integrated along the motion (the engine's
+The torque of eq. (14) [bark] (or eq. (17) [appdif]), the acceleration of the model, and the
+diagnostics of ``PIDPBC.y_d``, ``nonlinear_gain`` (eq. (15) [bark0]), ``lyapunov`` (eq. (33)
+[tilhd] with eq. (34) [vdph]), ``storage`` (eq. (28) [u]) and ``input_u`` (eq. (4) [utau]),
+evaluated over the N samples of one constant-set-point segment from **one** pass of Pinocchio
+calls a sample: ``pin.crba`` and ``pin.computeGeneralizedGravity`` (plus
+``pin.computeCoriolisMatrix`` when the torque or the acceleration is asked for, and one or two
+``pin.computePotentialEnergy`` when H_d or U is), feeding one compiled loop over the samples
+(:mod:`pidpbc_pin._signals_numba`; vectorised NumPy without Numba). The terms the signals
+share are computed once: :math:`M`, :math:`X = m_{aa}^{-1} m_{au}`, :math:`M^{-1} G`,
+:math:`y_d`, and the two quadratic forms of the storage functions, from which
+
+.. math::
+
+    H_d = k_e k_u H_u^0 + k_e k_a H_a + \\tfrac12 |y_d|^2_{K_D} + \\tfrac12 |w|^2_{K_I},\\qquad
+    U = k_e (k_a H_a + k_u H_u) + \\tfrac12 |y_d|^2_{K_D} + \\tfrac12 |z_1|^2_{K_I},
+
+with :math:`H_u^0 = \\tfrac12 \\dot q_u^\\top m^s_{uu}\\dot q_u + V_u`, :math:`H_a =
+\\tfrac12 |X\\dot q_u + \\dot q_a|^2_{m_{aa}}` (eq. (6) [newstofun1]/2) and :math:`w = z_1 -
+z_1^\\star` of eq. (24) [z11]: the kinetic energy of eq. (32) [mdph] is :math:`\\tfrac12 \\dot
+q^\\top M_d \\dot q = k_e k_u \\tfrac12 \\dot q_u^\\top m^s_{uu}\\dot q_u + k_e k_a H_a +
+\\tfrac12 |y_d|^2_{K_D}` for the symmetric :math:`K_D`. Each part is computed only when a
+signal that needs it is asked for. V_N(q_u) comes integrated along the motion (the engine's
 auxiliary state, :math:`\\dot V_N = m_{aa}^{-1} m_{au} \\dot q_u`, or z1 itself on the
 continuous integrator form) instead of a quadrature per sample.
 """
@@ -17,91 +33,19 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from . import _kernels
+from .errors import PidPbcError
 from .robot import symmetrize_upper
 
-__all__ = ["pidpbc_diagnostics"]
+__all__ = ["SignalBatch", "batch_numpy", "pidpbc_diagnostics"]
+
+#: The diagnostics a :class:`SignalBatch` gives (those of ``Trajectory``).
+NAMES = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
 
 
-def _pinocchio_terms(
-    robot: Any, q: np.ndarray, actuated_potential: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-    """M (N, n, n), grad V (N, n), V_u(q_u) (N,) and V_a(q_a) (N,) or None, paper order.
-
-    One crba, gravity and potential-energy call a sample; symmetrisation, permutation and
-    springs batched.
-    """
-    N, n = q.shape
-    s = robot.s
-    model, data = robot.model, robot.data
-    Mu = np.empty((N, n, n))
-    gp = np.empty((N, n))
-    Vu = np.empty(N)
-    Va = np.empty(N) if actuated_potential else None
-    zero = np.zeros(n)
-    qu0 = np.zeros(n)
-    config = robot.configuration_unchecked
-    energy = pin.computePotentialEnergy
-    V00 = float(energy(model, data, config(zero)))
-    if not robot.has_continuous_joints:
-        _plain_terms(robot, q, Mu, gp, Vu, Va, V00)
-    for k in range(N if robot.has_continuous_joints else 0):
-        qp = config(q[k])
-        Mu[k] = pin.crba(model, data, qp)
-        gp[k] = pin.computeGeneralizedGravity(model, data, qp)
-        qu0[:s] = q[k, :s]
-        qu0[s:] = 0.0
-        Vu[k] = energy(model, data, config(qu0)) - V00
-        if Va is not None:
-            qu0[:s] = 0.0
-            qu0[s:] = q[k, s:]
-            Va[k] = energy(model, data, config(qu0)) - V00
-    M = symmetrize_upper(Mu)
-    if robot.tangent_index is not None:
-        idx = robot.velocity_index
-        M = M[:, idx][:, :, idx]
-        gp = gp[:, idx]
-    if robot.has_springs:
-        rest = robot.spring_rest
-        d = q - rest
-        gp = gp + robot.spring_stiffness * d
-        k_u, k_a = robot.spring_stiffness.copy(), robot.spring_stiffness.copy()
-        k_u[s:], k_a[:s] = 0.0, 0.0
-        Vu = Vu + 0.5 * np.einsum("ni,i,ni->n", d, k_u, d) - 0.5 * float(rest @ (k_u * rest))
-        if Va is not None:
-            Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(rest @ (k_a * rest))
-    return M, gp, Vu, Va
-
-
-def _plain_terms(
-    robot: Any,
-    q: np.ndarray,
-    Mu: np.ndarray,
-    gp: np.ndarray,
-    Vu: np.ndarray,
-    Va: np.ndarray | None,
-    V00: float,
-) -> None:
-    """The loop of :func:`_pinocchio_terms` where the configuration is the coordinates
-    (permuted): the configurations of every sample gathered at once."""
-    model, data, s = robot.model, robot.data, robot.s
-    order = slice(None) if robot.tangent_index is None else robot.tangent_index
-    QP = np.ascontiguousarray(q[:, order])
-    qu = q.copy()
-    qu[:, s:] = 0.0
-    QU = np.ascontiguousarray(qu[:, order])
-    QA = None
-    if Va is not None:
-        qa = q.copy()
-        qa[:, :s] = 0.0
-        QA = np.ascontiguousarray(qa[:, order])
-    crba, gravity, energy = pin.crba, pin.computeGeneralizedGravity, pin.computePotentialEnergy
-    for k in range(len(q)):
-        Mu[k] = crba(model, data, QP[k])
-        gp[k] = gravity(model, data, QP[k])
-        Vu[k] = energy(model, data, QU[k]) - V00
-        if QA is not None:
-            assert Va is not None
-            Va[k] = energy(model, data, QA[k]) - V00
+def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A_k^-1 b_k for stacks A (N, p, p), b (N, p)."""
+    return np.linalg.solve(A, b[..., None])[..., 0]
 
 
 def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -109,6 +53,330 @@ def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:
     if P.ndim == 2:
         return np.einsum("ni,ij,nj->n", a, P, b)
     return np.einsum("ni,nij,nj->n", a, P, b)
+
+
+def batch_numpy(
+    Mu: np.ndarray,
+    Cp: np.ndarray | None,
+    gp: np.ndarray,
+    spring: np.ndarray,
+    idx: np.ndarray,
+    V: np.ndarray,
+    Z1: np.ndarray,
+    params: np.ndarray,
+    gains: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """:func:`pidpbc_pin._signals_numba.batch_signals` in vectorised NumPy (the same outputs,
+    the algorithm of :func:`pidpbc_pin._kernels.torque_exact_numpy`)."""
+    s = int(params[0])
+    cancel = params[1] != 0.0
+    ke, ka, ku = (float(x) for x in params[2:5])
+    KP, KI, KD = gains
+    N, n = V.shape
+    m = n - s
+    M = symmetrize_upper(Mu)[:, idx][:, :, idx]
+    gv = gp[:, idx] + spring
+    m_uu, m_au, m_aa = M[:, :s, :s], M[:, s:, :s], M[:, s:, s:]
+    X = np.linalg.solve(m_aa, m_au)  # (N, m, s)
+    vu, va = V[:, :s], V[:, s:]
+    Xvu = np.einsum("nij,nj->ni", X, vu)
+    yd = (ka - ku) * Xvu + ka * va
+    Gm = np.zeros((n, m))
+    Gm[s:] = np.eye(m)
+    Y = np.linalg.solve(M, np.broadcast_to(Gm, (N, n, m)))
+    K = ke * np.eye(m) + KD @ ((ka - ku) * (X @ Y[:, :s]) + ka * Y[:, s:])
+    detk = np.linalg.det(K) if N else np.empty(0)
+    e = Xvu + va
+    mus = m_uu - np.transpose(m_au, (0, 2, 1)) @ X
+    quad = np.column_stack([0.5 * _quad(vu, mus, vu), 0.5 * _quad(e, m_aa, e)])
+    tau = np.full((N, m), np.nan)
+    acc = np.full((N, n), np.nan)
+    if Cp is not None and N:
+        C = Cp[:, idx][:, :, idx]
+        Cv = np.einsum("nij,nj->ni", C, V)
+        acc = _solve(M, -Cv - gv)
+        r = -Cv - gv
+        if cancel:
+            r[:, s:] += gv[:, s:]
+        qdd0 = _solve(M, r)
+        Mdot = C + np.transpose(C, (0, 2, 1))
+        Xdot = np.linalg.solve(m_aa, Mdot[:, s:, :s] - Mdot[:, s:, s:] @ X)
+        G_qdd0 = (ka - ku) * np.einsum("nij,nj->ni", X, qdd0[:, :s]) + ka * qdd0[:, s:]
+        S = (G_qdd0 + (ka - ku) * np.einsum("nij,nj->ni", Xdot, vu)) @ KD.T
+        tau = _solve(K, -yd @ KP.T - Z1 @ KI.T - S)
+        if cancel:
+            tau = tau + gv[:, s:]
+    return tau, detk, yd, K, Y, acc, gv, quad
+
+
+class SignalBatch:
+    """The signals of a PID-PBC at N samples (rows) of one constant-set-point segment.
+
+    Args:
+        ctrl: the :class:`~pidpbc_pin.PIDPBC` in force on the segment.
+        q, v: states (N, n) [m]/[rad], [m/s]/[rad/s], paper order.
+        xi: controller states (N, ``state_size``).
+        aux: V_N(q_u) integrated along the motion (N, m), or ``None``.
+        period: control period [s] (0: continuous controller).
+
+    Every Pinocchio quantity is computed at most once per sample and only when a signal
+    that needs it is asked for; the results are kept for the next request.
+    """
+
+    def __init__(
+        self,
+        ctrl: Any,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        aux: np.ndarray | None = None,
+        period: float = 0.0,
+    ) -> None:
+        self.ctrl = ctrl
+        self.q = np.ascontiguousarray(q, dtype=float)
+        self.v = np.ascontiguousarray(v, dtype=float)
+        self.N = N = len(self.q)
+        xi = np.asarray(xi, dtype=float)
+        self.xi = xi if xi.ndim == 2 else xi.reshape(N, -1)
+        self.aux = aux
+        self.period = float(period)
+        self._M: np.ndarray | None = None  # crba's upper triangle, Pinocchio's order
+        self._g: np.ndarray | None = None  # gravity, Pinocchio's order
+        self._C: np.ndarray | None = None  # Coriolis matrix, Pinocchio's order
+        self._pot: tuple[np.ndarray, np.ndarray | None] | None = None  # (V_u, V_a)
+        self._out: tuple[np.ndarray, ...] | None = None
+        self._out_c = False  # _out computed with C (tau and a valid)
+        self._out_law = False  # _out computed at the law's z1 (tau valid)
+        self._VN: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ Pinocchio pass
+    def _pinocchio_pass(self, with_c: bool) -> None:
+        """``pin.crba`` and gravity (and ``pin.computeCoriolisMatrix``) at every sample,
+        each once: the calls still missing in one loop."""
+        need_m, need_c = self._M is None, with_c and self._C is None
+        if not (need_m or need_c):
+            return
+        robot, N, n = self.ctrl.robot, self.N, self.ctrl.robot.n
+        model, data = robot.model, robot.data
+        inv = robot.tangent_index
+        if robot.has_continuous_joints:
+            QP: Any = [robot.configuration_unchecked(qk) for qk in self.q]
+        else:
+            QP = self.q if inv is None else np.ascontiguousarray(self.q[:, inv])
+        VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
+        crba, grav, cor = pin.crba, pin.computeGeneralizedGravity, pin.computeCoriolisMatrix
+        Ms: list[np.ndarray] = []
+        gs: list[np.ndarray] = []
+        Cs: list[np.ndarray] = []
+        if need_m and need_c:
+            for qp, vp in zip(QP, VP, strict=True):
+                Ms.append(crba(model, data, qp))
+                Cs.append(cor(model, data, qp, vp))
+                gs.append(grav(model, data, qp))
+        elif need_m:
+            for qp in QP:
+                Ms.append(crba(model, data, qp))
+                gs.append(grav(model, data, qp))
+        else:
+            for qp, vp in zip(QP, VP, strict=True):
+                Cs.append(cor(model, data, qp, vp))
+        if need_m:
+            self._M = np.array(Ms, dtype=float).reshape(N, n, n)
+            self._g = np.array(gs, dtype=float).reshape(N, n)
+        if need_c:
+            self._C = np.array(Cs, dtype=float).reshape(N, n, n)
+
+    def _spring(self) -> np.ndarray:
+        robot = self.ctrl.robot
+        if not robot.has_springs:
+            return np.zeros((self.N, robot.n))
+        return (self.q - robot.spring_rest) * robot.spring_stiffness
+
+    def _grad_v(self) -> np.ndarray:
+        """grad V(q) (N, n), paper order (gravity and springs)."""
+        if self._out is not None:
+            return self._out[6]
+        self._pinocchio_pass(False)
+        assert self._g is not None
+        return self._g[:, self.ctrl.robot.velocity_index] + self._spring()
+
+    def _kernel(self, with_c: bool, law: bool = False) -> tuple[np.ndarray, ...]:
+        """The compiled loop over the samples (:func:`~pidpbc_pin._signals_numba.batch_signals`),
+        run once; again only when C is first needed, or the torque at the law's z1 of the
+        static form (``law``), where z1 costs a quadrature a sample."""
+        out = self._out
+        if out is not None and (self._out_c or not with_c) and (self._out_law or not law):
+            return out
+        self._pinocchio_pass(with_c)
+        ctrl = self.ctrl
+        robot = ctrl.robot
+        if law or ctrl.form == "integrator":
+            Z1, self._out_law = self.law_z1(), True
+        else:
+            Z1, self._out_law = np.zeros((self.N, robot.m)), False
+        params, gains = ctrl.kernel_parameters
+        C = self._C if with_c else None
+        args = (self._M, C, self._g, self._spring(), robot.velocity_index, self.v, Z1)
+        if _kernels.torque_exact_compiled is None:
+            out = batch_numpy(*args, params, gains)  # type: ignore[arg-type]
+        else:
+            from ._signals_numba import batch_signals
+
+            out = batch_signals(*args, params, gains)  # type: ignore[arg-type]
+        self._out, self._out_c = out, with_c
+        return out
+
+    def _potentials(self) -> tuple[np.ndarray, np.ndarray | None]:
+        """V_u(q_u) (N,) and, without cancellation, V_a(q_a) (N,): one
+        ``pin.computePotentialEnergy`` each a sample, springs added in batch."""
+        if self._pot is None:
+            self._pot = _potentials(self.ctrl.robot, self.q, not self.ctrl.cancel_potential)
+        return self._pot
+
+    def _coupling(self) -> np.ndarray:
+        if self._VN is None:
+            self._VN = _coupling_potential(self.ctrl, self.q, self.xi, self.aux, self.period)
+        return self._VN
+
+    # ------------------------------------------------------------------ signals
+    def law_z1(self) -> np.ndarray:
+        """z1 (N, m) as the control law reads it: the integrator of xi, or eq. (24) [z11] at
+        q (static form: :meth:`PIDPBC.initial_integrator`, one quadrature a sample, as in the
+        run)."""
+        ctrl, m = self.ctrl, self.ctrl.robot.m
+        if ctrl.form == "integrator":
+            return np.ascontiguousarray(self.xi[:, :m])
+        return np.array([ctrl.initial_integrator(qk) for qk in self.q]).reshape(self.N, m)
+
+    def torque(self) -> np.ndarray:
+        """The control law at every sample (N, m) [N] or [N m]: NaN where it is undefined
+        (det K below the floor of ``PIDPBC.check_det``, or the law raises)."""
+        from .controller import PIDPBC, SINGULAR_GAIN_TOLERANCE
+
+        ctrl, m = self.ctrl, self.ctrl.robot.m
+        if type(ctrl).evaluate is not PIDPBC.evaluate:  # a subclass with its own law
+            return _per_sample(ctrl, self.q, self.v, self.xi, m)
+        if ctrl.derivative == "filtered":
+            z1 = self.law_z1()
+            out = self._kernel(False)
+            yd, gv = out[2], out[6]
+            z2 = self.xi[:, -m:]
+            u = -(yd @ ctrl.KP.T + z1 @ ctrl.KI.T + (ctrl.filter_a * (yd - z2)) @ ctrl.KD.T)
+            u = u / ctrl.gains.ke
+            return u + gv[:, ctrl.robot.s :] if ctrl.cancel_potential else u
+        out = self._kernel(True, law=True)
+        tau = out[0].copy()
+        floor = SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
+        tau[~(np.abs(out[1]) > floor)] = np.nan  # also catches NaN
+        return tau
+
+    def acceleration(self, force: np.ndarray, extra: np.ndarray | None = None) -> np.ndarray:
+        """qdd (N, n) of the controller's model under the actuated force ``force`` (N, m)
+        and the generalised force ``extra`` (N, n) (or none):
+        :math:`M^{-1}(G f + f_e - C\\dot q - \\nabla V) = a + Y f + M^{-1} f_e`."""
+        out = self._kernel(True)
+        qdd = out[5] + np.einsum("nij,nj->ni", out[4], force)
+        if extra is not None:
+            assert self._M is not None
+            idx = self.ctrl.robot.velocity_index
+            qdd = qdd + _solve(symmetrize_upper(self._M)[:, idx][:, :, idx], extra)
+        return qdd
+
+    def values(self, names: Any, tau: np.ndarray | None) -> dict[str, np.ndarray | None]:
+        """The diagnostics ``names`` (a subset of :data:`NAMES`) at the samples; ``tau`` is
+        the applied torque (N, m) (needed for ``u`` only)."""
+        ctrl = self.ctrl
+        s, m = ctrl.robot.s, ctrl.robot.m
+        g = ctrl.gains
+        out: dict[str, np.ndarray | None] = {}
+        names = set(names)
+        if "z2" in names:
+            out["z2"] = self.xi[:, -m:].copy() if ctrl.derivative == "filtered" else None
+        if "u" in names:
+            t = np.asarray(tau, dtype=float).reshape(self.N, m)
+            out["u"] = t - self._grad_v()[:, s:] if ctrl.cancel_potential else t.copy()
+        w = z1 = None
+        if names & {"z1", "H_d", "U"}:
+            VN = self._coupling()
+            w = g.ka * (self.q[:, s:] - ctrl.q_star[s:]) + (g.ka - g.ku) * (
+                VN - ctrl.coupling_potential_star
+            )  # z1 - z1* of eq. (24) [z11]
+            z1 = self.xi[:, :m].copy() if ctrl.form == "integrator" else w + ctrl.z1_equilibrium
+            out["z1"] = z1
+        if not names & {"y_d", "K", "det_K", "H_d", "U"}:
+            return {k: out[k] for k in names}
+        _, detk, yd, K, _, _, _, quad = self._kernel(False)
+        out.update({"y_d": yd.copy(), "K": K.copy(), "det_K": detk.copy()})
+        if names & {"H_d", "U"}:
+            assert w is not None and z1 is not None
+            out.update(self._energies(yd, quad, w, z1))
+        return {k: out[k] for k in names}
+
+    def _energies(
+        self, yd: np.ndarray, quad: np.ndarray, w: np.ndarray, z1: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """H_d and U from the shared terms (module docstring)."""
+        ctrl, g = self.ctrl, self.ctrl.gains
+        Vu, Va = self._potentials()
+        ke, ka, ku = g.ke, g.ka, g.ku
+        H_u = quad[:, 0] + Vu
+        H_a = quad[:, 1]
+        half_yd = 0.5 * _quad(yd, ctrl.KD, yd)
+        H_d = ke * ku * H_u + ke * ka * H_a + half_yd + 0.5 * _quad(w, ctrl.KI, w)
+        if not ctrl.cancel_potential:
+            assert Va is not None
+            V0 = self._coupling() @ ctrl.potential_slope
+            H_u = H_u - V0
+            H_a = H_a + Va + V0
+        U = ke * (ka * H_a + ku * H_u) + half_yd + 0.5 * _quad(z1, ctrl.KI, z1)
+        return {"H_d": H_d, "U": U}
+
+
+def _per_sample(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int) -> np.ndarray:
+    """``ctrl.control`` at every sample (N, m), NaN where it raises."""
+    tau = np.empty((len(q), m))
+    for k in range(len(q)):
+        try:
+            tau[k] = ctrl.control(q[k], v[k], xi[k])[0]
+        except (PidPbcError, np.linalg.LinAlgError):
+            tau[k] = np.nan
+    return tau
+
+
+def _potentials(robot: Any, q: np.ndarray, actuated: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """V_u(q_u) = V(q_u, 0) - V(0, 0) (N,) and V_a(q_a) = V(0, q_a) - V(0, 0) (N,) or None."""
+    N, n = q.shape
+    s = robot.s
+    model, data = robot.model, robot.data
+    energy = pin.computePotentialEnergy
+    config = robot.configuration_unchecked
+    V00 = float(energy(model, data, config(np.zeros(n))))
+    qu = q.copy()
+    qu[:, s:] = 0.0
+    qa = None
+    if actuated:
+        qa = q.copy()
+        qa[:, :s] = 0.0
+    if robot.has_continuous_joints:
+        QU: Any = [config(x) for x in qu]
+        QA: Any = None if qa is None else [config(x) for x in qa]
+    else:
+        order = slice(None) if robot.tangent_index is None else robot.tangent_index
+        QU = np.ascontiguousarray(qu[:, order])
+        QA = None if qa is None else np.ascontiguousarray(qa[:, order])
+    Vu = np.array([energy(model, data, x) for x in QU], dtype=float).reshape(N) - V00
+    Va = None
+    if QA is not None:
+        Va = np.array([energy(model, data, x) for x in QA], dtype=float).reshape(N) - V00
+    if robot.has_springs:
+        rest, k = robot.spring_rest, robot.spring_stiffness
+        d = q - rest
+        k_u, k_a = k.copy(), k.copy()
+        k_u[s:], k_a[:s] = 0.0, 0.0
+        Vu = Vu + 0.5 * np.einsum("ni,i,ni->n", d, k_u, d) - 0.5 * float(rest @ (k_u * rest))
+        if Va is not None:
+            Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(rest @ (k_a * rest))
+    return Vu, Va
 
 
 def _coupling_potential(
@@ -143,46 +411,4 @@ def pidpbc_diagnostics(
     period: float = 0.0,
 ) -> dict[str, Any]:
     """z1, z2, u, y_d, K, det_K, H_d, U of the PID-PBC ``ctrl`` at the samples (rows)."""
-    robot, g = ctrl.robot, ctrl.gains
-    s, m = robot.s, robot.m
-    ke, ka, ku = g.ke, g.ka, g.ku
-    KI, KD = ctrl.KI, ctrl.KD
-    q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
-    N = len(q)
-    M, gV, Vu, Va = _pinocchio_terms(robot, q, not ctrl.cancel_potential)
-    m_uu, m_au, m_aa = M[:, :s, :s], M[:, s:, :s], M[:, s:, s:]
-    X = np.linalg.solve(m_aa, m_au)  # (N, m, s)
-    vu, va = v[:, :s], v[:, s:]
-    Xvu = np.einsum("nij,nj->ni", X, vu)
-    yd = (ka - ku) * Xvu + ka * va
-    Gm = np.zeros((robot.n, m))
-    Gm[s:] = np.eye(m)
-    Y = np.linalg.solve(M, np.broadcast_to(Gm, (N, robot.n, m)))  # M^-1 G
-    GY = (ka - ku) * (X @ Y[:, :s]) + ka * Y[:, s:]
-    K = ke * np.eye(m) + KD @ GY
-    auT = np.transpose(m_au, (0, 2, 1))
-    mus = m_uu - auT @ X
-    A = ke * ku * mus + ke * ka * (auT @ X) + (ka - ku) ** 2 * (np.transpose(X, (0, 2, 1)) @ KD @ X)
-    B = ke * ka * m_au + ka * (ka - ku) * (KD @ X)
-    D = ke * ka * m_aa + ka**2 * KD
-    vMdv = _quad(vu, A, vu) + 2 * _quad(va, B, vu) + _quad(va, D, va)
-    xi = np.asarray(xi, dtype=float).reshape(N, -1)
-    VN = _coupling_potential(ctrl, q, xi, aux, period)
-    VN_star = ctrl.coupling_potential_star
-    w = ka * (q[:, s:] - ctrl.q_star[s:]) + (ka - ku) * (VN - VN_star)  # z1 - z1*
-    H_d = 0.5 * vMdv + ke * ku * Vu + 0.5 * _quad(w, KI, w)
-    z1 = xi[:, :m] if ctrl.form == "integrator" else w + ctrl.z1_equilibrium
-    z2 = xi[:, -m:] if ctrl.derivative == "filtered" else None
-    H_u = 0.5 * _quad(vu, mus, vu) + Vu
-    e = Xvu + va
-    H_a = 0.5 * _quad(e, m_aa, e)
-    if not ctrl.cancel_potential:
-        assert Va is not None
-        V0 = VN @ ctrl.potential_slope
-        H_u = H_u - V0
-        H_a = H_a + Va + V0
-    U = ke * (ka * H_a + ku * H_u) + 0.5 * _quad(yd, KD, yd) + 0.5 * _quad(z1, KI, z1)
-    tau = np.asarray(tau, dtype=float).reshape(N, m)
-    u = tau - gV[:, s:] if ctrl.cancel_potential else tau.copy()
-    det_K = np.linalg.det(K) if N else np.empty(0)
-    return {"z1": z1, "z2": z2, "u": u, "y_d": yd, "K": K, "det_K": det_K, "H_d": H_d, "U": U}
+    return SignalBatch(ctrl, q, v, xi, aux, period).values(NAMES, tau)

@@ -1246,6 +1246,23 @@ class PIDPBC:
 
         return DiscretePIDPBC(self, dt, torque_limits=torque_limits, anti_windup=anti_windup)
 
+    def signal_batch(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        aux: np.ndarray | None = None,
+        period: float = 0.0,
+    ) -> Any:
+        """The recorded signals at the samples (rows) of one constant-set-point segment, each
+        evaluated on request from one pass of Pinocchio calls a sample: ``torque()`` (the law
+        of :meth:`control`), ``acceleration(force)`` of the model and ``values(names, tau)``
+        (the fields of :meth:`diagnostics`); see :class:`pidpbc_pin._diagnostics.SignalBatch`.
+        """
+        from ._diagnostics import SignalBatch
+
+        return SignalBatch(self, q, v, xi, aux, period)
+
 
 # ---------------------------------------------------------------------------- gain conditions
 def _a5(ctrl: PIDPBC, qs: np.ndarray) -> AssumptionResult:

@@ -15,7 +15,14 @@ __all__ = ["assemble"]
 
 
 class _Signals:
-    """tau, qdd and the controller's diagnostics at the recorded samples, computed once."""
+    """tau, qdd and the controller's diagnostics at the recorded samples, each computed
+    once, when first asked for.
+
+    A controller with ``signal_batch`` (:class:`~pidpbc_pin.simulation.protocol.
+    SupportsSignalBatch`) gives all of them, segment by segment, from one pass of its
+    Pinocchio calls a sample; else tau is its law called per sample, qdd the plant's
+    acceleration per sample and the diagnostics come from ``diagnostics`` (or are ``None``).
+    """
 
     def __init__(self, loop: ClosedLoop) -> None:
         r, n = loop.records, loop.n
@@ -29,55 +36,124 @@ class _Signals:
         self.aux = np.array(r.aux, dtype=float).reshape(N, loop.n_aux) if loop.n_aux else None
         self.held = np.array(r.tau, dtype=float).reshape(N, loop.m) if loop.sampled else None
         self._cmd: np.ndarray | None = None
-        self._tq: dict[str, np.ndarray] | None = None
+        self._batches: list[tuple[np.ndarray, Any]] | None = None
+        self._values: dict[str, Any] = {}
+        self._dist: tuple[np.ndarray | None] | None = None
+
+    def batches(self) -> list[tuple[np.ndarray, Any]]:
+        """(rows, signal batch) of each segment; empty unless every controller has one."""
+        if self._batches is None:
+            self._batches = []
+            controllers = self.loop.opts.controllers
+            if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
+                for i, c in enumerate(controllers):
+                    rows = np.flatnonzero(self.seg == i)
+                    if rows.size:
+                        aux = None if self.aux is None else self.aux[rows]
+                        batch = c.signal_batch(
+                            self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
+                        )
+                        self._batches.append((rows, batch))
+        return self._batches
 
     def commanded(self) -> np.ndarray:
         """The controller's torque at every sample (held values with sampled data)."""
         if self._cmd is None:
             if self.held is not None:
                 self._cmd = self.held
-            else:
-                tau = np.empty((self.N, self.loop.m))
-                laws = [
-                    getattr(c, "control_unchecked", None) or c.control
-                    for c in self.loop.opts.controllers
-                ]
-                q, v, xi, seg = self.q, self.v, self.xi, self.seg
-                for k in range(self.N):
-                    try:
-                        tk, _ = laws[seg[k]](q[k], v[k], xi[k])
-                    except (PidPbcError, np.linalg.LinAlgError):  # undefined at a stop sample
-                        tk = np.nan
-                    tau[k] = tk
+            elif self.batches():
+                tau = np.full((self.N, self.loop.m), np.nan)
+                for rows, batch in self.batches():
+                    tau[rows] = batch.torque()
                 self._cmd = tau
+            else:
+                self._cmd = self._commanded_per_sample()
         return self._cmd
 
-    def disturbance(self) -> np.ndarray | None:
-        plant = self.loop.plant
-        if not plant.has_disturbance:
-            return None
-        return np.array([plant.disturbance(float(tk)) for tk in self.t]).reshape(self.N, -1)
+    def _commanded_per_sample(self) -> np.ndarray:
+        tau = np.empty((self.N, self.loop.m))
+        laws = [
+            getattr(c, "control_unchecked", None) or c.control for c in self.loop.opts.controllers
+        ]
+        q, v, xi, seg = self.q, self.v, self.xi, self.seg
+        for k in range(self.N):
+            try:
+                tk, _ = laws[seg[k]](q[k], v[k], xi[k])
+            except (PidPbcError, np.linalg.LinAlgError):  # undefined at a stop sample
+                tk = np.nan
+            tau[k] = tk
+        return tau
 
-    def evaluate(self, part: str = "all") -> dict[str, Any]:
-        """tau and qdd (``part="signals"``), plus the diagnostics (``"all"``)."""
-        if self._tq is None:
+    def disturbance(self) -> np.ndarray | None:
+        if self._dist is None:
             plant = self.loop.plant
-            tau = plant.saturate(self.commanded())
-            qdd = np.full((self.N, self.loop.n), np.nan)
-            ok = np.all(np.isfinite(tau), axis=1)
+            d = None
+            if plant.has_disturbance:
+                d = np.array([plant.disturbance(float(tk)) for tk in self.t]).reshape(self.N, -1)
+            self._dist = (d,)
+        return self._dist[0]
+
+    def applied(self) -> np.ndarray:
+        """The torque applied to the plant (the commanded one, clipped to the limits)."""
+        if "tau" not in self._values:
+            self._values["tau"] = self.loop.plant.saturate(self.commanded())
+        return self._values["tau"]
+
+    def acceleration(self) -> np.ndarray:
+        """qdd at every sample: the plant's forward dynamics under the applied torque (NaN
+        where it is undefined); from the signal batches when the plant is the model."""
+        if "qdd" in self._values:
+            return self._values["qdd"]
+        tau = self.applied()
+        plant = self.loop.plant
+        ok = np.all(np.isfinite(tau), axis=1)
+        qdd = np.full((self.N, self.loop.n), np.nan)
+        batches = self.batches()
+        if batches and plant.robot is self.loop.opts.ctrl.robot:
+            d = self.disturbance()
+            force = tau if d is None else tau + d
+            extra = None if plant.D is None else -plant.D * self.v
+            for rows, batch in batches:
+                qdd[rows] = batch.acceleration(force[rows], None if extra is None else extra[rows])
+            qdd[~ok] = np.nan
+        else:
             accel = self.loop.pinocchio_acceleration() or plant.acceleration
             for k in np.flatnonzero(ok):
                 qdd[k] = accel(float(self.t[k]), self.q[k], self.v[k], tau[k])
-            self._tq = {"tau": tau, "qdd": qdd}
-        if part == "signals":
-            return dict(self._tq)
-        return {**self._tq, **self.diagnostics(self._tq["tau"])}
+        self._values["qdd"] = qdd
+        return qdd
 
-    def diagnostics(self, tau: np.ndarray) -> dict[str, Any]:
+    def evaluate(self, part: str = "all") -> dict[str, Any]:
+        """The deferred field ``part`` of :data:`LAZY` (with any computed alongside), or
+        every one of them (``"all"``)."""
+        names = LAZY if part == "all" else (part,)
+        for name in names:
+            if name in self._values:
+                continue
+            if name == "tau":
+                self.applied()
+            elif name == "qdd":
+                self.acceleration()
+            else:
+                self._values.update(self.diagnostics(names if part == "all" else (name,)))
+        return {name: self._values.get(name) for name in LAZY if name in self._values}
+
+    def diagnostics(self, names: Any) -> dict[str, Any]:
+        """The diagnostics ``names`` (``None`` for a controller that gives none)."""
+        names = [name for name in names if name in DIAGNOSTICS]
+        batches = self.batches()
+        if batches:
+            tau = self.applied() if "u" in names else None
+            parts = [
+                (rows, batch.values(names, None if tau is None else tau[rows]))
+                for rows, batch in batches
+            ]
+            merged = _merge(self.N, parts)
+            return {name: merged.get(name) for name in names}
         controllers = self.loop.opts.controllers
-        out: dict[str, Any] = {}
         if not all(callable(getattr(c, "diagnostics", None)) for c in controllers):
-            return out
+            return {name: None for name in DIAGNOSTICS}
+        tau, parts = self.applied(), []
         for i, c in enumerate(controllers):
             rows = np.flatnonzero(self.seg == i)
             if rows.size == 0:
@@ -86,14 +162,27 @@ class _Signals:
             values = c.diagnostics(
                 self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux, self.loop.opts.period
             )
-            for name, val in values.items():
-                if name not in DIAGNOSTICS or val is None:
-                    continue
-                val = np.asarray(val, dtype=float)
-                if name not in out:
-                    out[name] = np.full((self.N,) + val.shape[1:], np.nan)
-                out[name][rows] = val
-        return out
+            parts.append((rows, values))
+        out = _merge(self.N, parts)
+        return {name: out.get(name) for name in DIAGNOSTICS}
+
+
+def _merge(N: int, parts: list[tuple[np.ndarray, dict[str, Any]]]) -> dict[str, Any]:
+    """Per-segment values (rows, {name: array or None}) into arrays over all N samples (NaN
+    where no segment gave a value; ``None`` where none did)."""
+    out: dict[str, Any] = {}
+    for rows, values in parts:
+        for name, val in values.items():
+            if name not in DIAGNOSTICS:
+                continue
+            out.setdefault(name, None)
+            if val is None:
+                continue
+            val = np.asarray(val, dtype=float)
+            if out[name] is None:
+                out[name] = np.full((N,) + val.shape[1:], np.nan)
+            out[name][rows] = val
+    return out
 
 
 def _limit_reports(loop: ClosedLoop, sig: _Signals) -> dict[str, Any]:

@@ -18,10 +18,10 @@ Required members: :attr:`robot`, :attr:`q_star`, :attr:`state_size`, :meth:`init
 :meth:`control`. Optional members (looked up with ``getattr``): a stop condition
 (:class:`SupportsStop`), set-point changes (:class:`SupportsSetpoints`), its own
 discretisation for sampled data (:class:`SupportsSampledData`), recorded signals and a
-dissipation rate (:class:`SupportsDiagnostics`), alternative forms of the same law
-(:class:`SupportsForms`) and a control call without argument checks for the hot loop
-(:class:`SupportsUncheckedControl`). :func:`check_controller` says which required member
-is missing.
+dissipation rate (:class:`SupportsDiagnostics`, :class:`SupportsSignalBatch`), alternative
+forms of the same law (:class:`SupportsForms`) and a control call without argument checks
+for the hot loop (:class:`SupportsUncheckedControl`). :func:`check_controller` says which
+required member is missing.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ __all__ = [
     "SupportsForms",
     "SupportsSampledData",
     "SupportsSetpoints",
+    "SupportsSignalBatch",
     "SupportsStop",
     "SupportsUncheckedControl",
     "check_controller",
@@ -180,6 +181,32 @@ class SupportsDiagnostics(Protocol):
     ) -> float:
         """The rate integrated by ``simulate(..., record_dissipation=True)``."""
         ...
+
+
+@runtime_checkable
+class SupportsSignalBatch(Protocol):
+    """Optional: the recorded signals of a segment from one pass over its samples.
+
+    ``signal_batch(q, v, xi, aux, period)`` (arguments as for
+    :meth:`SupportsDiagnostics.diagnostics`, one constant-set-point segment) returns an
+    object with ``torque()`` (N, m): the law at each sample, NaN where it is undefined;
+    ``acceleration(force, extra)`` (N, n): qdd of the controller's own model under the
+    actuated force (N, m) and a generalised force (N, n) or ``None``, used when the plant is
+    that model; and ``values(names, tau)``: the diagnostics ``names`` as a dict, ``tau`` the
+    applied torque (N, m) or ``None`` when ``"u"`` is not among them. Each is called when a
+    field of the trajectory is first read, so that what is shared between them (PID-PBC:
+    M, C, grad V a sample) is computed once. It takes precedence over ``diagnostics`` and
+    over the per-sample ``control`` for the recorded torque.
+    """
+
+    def signal_batch(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        aux: np.ndarray | None,
+        period: float,
+    ) -> Any: ...
 
 
 @runtime_checkable

@@ -4,9 +4,9 @@ The arrays every controller gives (t, q, v, xi, q_star) are filled when the run 
 torque and acceleration at the samples (tau, qdd) and the signals of the PID-PBC (z1, z2, u,
 y_d, K, det_K, H_d, U, from the controller's optional ``diagnostics`` member, see
 :mod:`pidpbc_pin.simulation.protocol`; ``None`` for a controller without one) are evaluated
-on first access (:data:`LAZY`; tau and qdd alone when they are read first, everything on
-the first diagnostic), in one pass over the samples, so a run whose signals are never read
-does not pay for them. Pickling or saving a trajectory evaluates
+on first access (:data:`LAZY`), each one when it is first read, from one pass of Pinocchio
+calls over the samples that the signals share, so a run whose signals are never read does
+not pay for them. Pickling or saving a trajectory evaluates
 them first. They are functions of the recorded states and of the controller objects, which
 must not be changed in between.
 """
@@ -224,18 +224,19 @@ class Trajectory:
         # only called when normal lookup fails: a deferred signal not yet evaluated
         d = object.__getattribute__(self, "__dict__")
         if name in LAZY and d.get("_deferred") is not None:
-            self._evaluate_diagnostics("signals" if name in ("tau", "qdd") else "all")
+            self._evaluate_diagnostics(name)
             return d[name]
         raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     def _evaluate_diagnostics(self, part: str = "all") -> None:
-        """Evaluate the deferred signals: ``"signals"`` (tau, qdd) or ``"all"``."""
+        """Evaluate the deferred signal ``part`` (a name of :data:`LAZY`), or all of them
+        (``"all"``); values the evaluation returns besides are kept too."""
         d = self.__dict__
         values = d["_deferred"](part)
         for name in LAZY:
-            if name not in d and (part == "all" or name in values):
+            if name not in d and (part == "all" or name == part or name in values):
                 d[name] = values.get(name)
-        if part == "all":
+        if all(name in d for name in LAZY):
             d["_deferred"] = None
 
     @property

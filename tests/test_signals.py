@@ -1,0 +1,302 @@
+"""The recorded signals of a run, evaluated for all samples at once (``PIDPBC.signal_batch``).
+
+Each signal against the per-sample method that defines it, sample by sample, on every
+bundled model: continuous and sampled-data runs, with and without cancellation of V_a
+(Prop. 3 and 4 of Romero et al. 2018), the filtered derivative (eq. (17) [appdif]), the
+static form (eq. (24) [z11]) and a plant with torque limits, a disturbance and URDF damping;
+the compiled loop against its NumPy counterpart; and the Pinocchio calls counted: one pass a
+sample, and none for a signal that is not read.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pidpbc_pin as pp
+from pidpbc_pin import _diagnostics, _kernels
+from pidpbc_pin._diagnostics import SignalBatch, batch_numpy
+
+#: batch value against the per-sample definition, relative to the signal's largest
+#: magnitude over the run (the same numbers in another order of floating-point operations)
+TOL_SIGNAL = 1e-12
+#: the compiled loop against the vectorised NumPy one, relative to the largest magnitude
+TOL_TWO_WAYS = 1e-12
+
+GAINS = {
+    "cart_pendulum_incline": pp.SEC_6_2.gains,
+    "overhead_crane": pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07),
+    "inertia_wheel_pendulum": pp.Gains(ke=0.5, ka=0.5, ku=-20.0, KP=0.4, KI=2.0, KD=0.02),
+}
+#: gains with det K(q*) != 0 for the other models (the checks need no stability)
+OTHER_GAINS = pp.Gains(ke=2.0, ka=3.0, ku=-7.0, KP=1.0, KI=2.0, KD=0.3)
+MODELS = list(pp.bundled_models())
+CASES = ["cancel", "no cancel", "sampled", "filtered", "static", "limited plant"]
+LIMIT, DISTURBANCE, DAMPING = 0.5, 0.05, 0.02
+
+
+def _damped(robot):
+    """The robot with URDF damping on every joint (applied by the engine: D qdot)."""
+    xml = robot.urdf_xml
+    for name in robot.coordinate_names:
+        head = xml.index(f'<joint name="{name}" ')
+        end = xml.index(">", head) + 1
+        xml = xml[:end] + f'\n    <dynamics damping="{DAMPING}"/>' + xml[end:]
+    actuated = list(robot.coordinate_names[robot.s :])
+    return pp.Robot.from_urdf(xml, actuated=actuated, springs=_springs(robot))
+
+
+def _springs(robot):
+    if not robot.has_springs:
+        return None
+    return {
+        c: (float(k), float(r))
+        for c, k, r in zip(
+            robot.coordinate_names, robot.spring_stiffness, robot.spring_rest, strict=True
+        )
+        if k != 0.0
+    }
+
+
+def _run(name, case):
+    robot = pp.load_model(name)
+    if case == "limited plant":
+        robot = _damped(robot)
+        assert np.all(robot.damping_coefficients == DAMPING)
+    q_star = np.zeros(robot.n)
+    q_star[robot.s :] = 0.1
+    ctrl = pp.PIDPBC(
+        robot,
+        GAINS.get(name, OTHER_GAINS),
+        q_star,
+        cancel_potential=case != "no cancel",
+        derivative="filtered" if case == "filtered" else "exact",
+    )
+    kw = {
+        "sampled": {"control_period": 2e-3},
+        "static": {"form": "static"},
+        "limited plant": {
+            "torque_limits": np.full(robot.m, LIMIT),
+            "disturbance": np.full(robot.m, DISTURBANCE),
+        },
+    }.get(case, {})
+    q0 = q_star.copy()
+    q0[: robot.s] += 0.1
+    q0[robot.s :] -= 0.1
+    q2 = q_star.copy()
+    q2[robot.s :] += 0.05
+    # the filtered derivative with these gains has a fast unstable mode (check_gains says so)
+    t_final = 0.1 if case == "filtered" else 0.4
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # joint limits, gain warnings: not the point here
+        tr = pp.simulate(ctrl, q0, t_final=t_final, n_out=21, setpoints=[(t_final / 2, q2)], **kw)
+    return robot, tr, kw
+
+
+def _coupling(ck, seg, period):
+    """V_N(q_u) at the samples of a segment as the run has it (integrated, not quadrature)."""
+    g, s = ck.gains, ck.robot.s
+    if ck.form == "static":  # z1 = eq. (24) [z11] at the integrated V_N
+        dq = seg.q[:, s:] - ck.q_star[s:]
+        return (seg.z1 - ck.z1_equilibrium - g.ka * dq) / (g.ka - g.ku) + ck.coupling_potential_star
+    return _diagnostics._coupling_potential(ck, seg.q, seg.xi, None, period)
+
+
+def _reference(robot, tr, kw):
+    """Every signal from the per-sample methods that define it."""
+    names = ("tau", "qdd", "u", "y_d", "K", "det_K", "H_d", "U")
+    ref = {k: [] for k in names}
+    s, m = robot.s, robot.m
+    controllers = [tr.controller, tr.controller.with_setpoint(tr.q_star[-1])]
+    row = 0
+    for i, seg in enumerate(tr.segments()):
+        ck = controllers[i]
+        g = ck.gains
+        VN = _coupling(ck, seg, tr.control_period or 0.0)
+        for k in range(len(seg)):
+            q, v, xi = seg.q[k], seg.v[k], seg.xi[k]
+            if tr.control_period:  # the held torque of the tick
+                tau = tr.tau[row]
+            else:
+                z1 = xi[:m] if ck.form == "integrator" else ck.initial_integrator(q)
+                z2 = xi[-m:] if ck.derivative == "filtered" else None
+                limit = kw.get("torque_limits", np.inf)
+                tau = np.clip(ck.torque(q, v, z1, z2), -limit, limit)
+            ref["tau"].append(tau)
+            force = np.zeros(robot.n)
+            force[s:] = tau + kw.get("disturbance", 0.0)
+            force -= robot.damping_coefficients * v
+            ref["qdd"].append(robot.generalized_forward_dynamics(q, v, force))
+            ref["u"].append(ck.input_u(q, tau))
+            ref["y_d"].append(ck.y_d(q, v))
+            ref["K"].append(ck.nonlinear_gain(q))
+            ref["det_K"].append(ck.det_gain(q))
+            # H_d = 1/2 qdot^T M_d qdot + V_d with V_N of the run (eq. (33) [tilhd], (34) [vdph])
+            w = g.ka * (q[s:] - ck.q_star[s:]) + (g.ka - g.ku) * (
+                VN[k] - ck.coupling_potential_star
+            )
+            V_d = g.ke * g.ku * robot.unactuated_potential(q[:s]) + 0.5 * w @ ck.KI @ w
+            ref["H_d"].append(0.5 * v @ ck.desired_inertia(q) @ v + V_d)
+            U = ck.storage(q, v, tr.z1[row])  # eq. (28) [u]; V_0 = s_a^T V_N by quadrature
+            if not ck.cancel_potential:
+                quad = robot.coupling_potential(q[:s])
+                U += g.ke * (g.ka - g.ku) * ck.potential_slope @ (VN[k] - quad)
+            ref["U"].append(U)
+            row += 1
+    return {k: np.array(v) for k, v in ref.items()}
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("name", MODELS)
+def test_batch_signals_are_the_per_sample_definitions(name, case):
+    robot, tr, kw = _run(name, case)
+    assert len(tr) >= 5, (name, case, tr.message)
+    ref = _reference(robot, tr, kw)
+    for key, expected in ref.items():
+        got = getattr(tr, key)
+        assert got.shape == expected.shape, (name, case, key)
+        assert np.array_equal(np.isnan(got), np.isnan(expected)), (name, case, key)
+        scale = np.nanmax(np.abs(expected))
+        err = np.nanmax(np.abs(got - expected))
+        assert err <= TOL_SIGNAL * scale, (name, case, key, err / scale)
+    if case == "limited plant" and name != "cart_pole":  # the cart-pole stays below the limit
+        assert tr.torque_saturation.count > 0, (name, "the limits never clipped")
+
+
+@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="Numba is not installed")
+@pytest.mark.parametrize("name", MODELS)
+@pytest.mark.parametrize("cancel", [True, False])
+def test_compiled_and_numpy_loops_agree(name, cancel):
+    """The two implementations of the batch on seeded states, with and without C."""
+    from pidpbc_pin._signals_numba import batch_signals
+
+    robot = pp.load_model(name)
+    ctrl = pp.PIDPBC(robot, GAINS.get(name, OTHER_GAINS), np.zeros(robot.n), cancel)
+    rng = np.random.default_rng(3)
+    N = 40
+    q = rng.uniform(-0.4, 0.4, (N, robot.n))
+    v = rng.normal(0.0, 0.5, (N, robot.n))
+    z1 = rng.normal(0.0, 0.3, (N, robot.m))
+    b = SignalBatch(ctrl, q, v, z1)
+    b._pinocchio_pass(True)
+    params, gains = ctrl.kernel_parameters
+    spring = b._spring()
+    for C in (b._C, None):
+        args = (b._M, C, b._g, spring, robot.velocity_index, b.v, z1, params, gains)
+        compiled, numpy = batch_signals(*args), batch_numpy(*args)
+        for i, (x, y) in enumerate(zip(compiled, numpy, strict=True)):
+            assert x.shape == y.shape, (name, i)
+            if C is None and i in (0, 5):  # tau and a need C
+                assert np.all(np.isnan(x)) and np.all(np.isnan(y))
+                continue
+            scale = np.abs(y).max()
+            assert np.abs(x - y).max() <= TOL_TWO_WAYS * scale, (name, cancel, i)
+
+
+def test_the_recorded_torque_is_the_law_of_the_run_bit_for_bit():
+    """The batch repeats the kernel's arithmetic: tau equals ctrl.torque exactly."""
+    robot = pp.load_model("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
+    tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, n_out=51)
+    expected = np.array([ctrl.torque(q, v, z) for q, v, z in zip(tr.q, tr.v, tr.z1, strict=True)])
+    np.testing.assert_array_equal(tr.tau, expected)
+
+
+class _Counter:
+    """Counts the calls of some Pinocchio functions while patched in."""
+
+    NAMES = ("crba", "computeCoriolisMatrix", "computeGeneralizedGravity", "computePotentialEnergy")
+
+    def __init__(self, monkeypatch):
+        self.count = dict.fromkeys(self.NAMES, 0)
+        for name in self.NAMES:
+            monkeypatch.setattr(pin, name, self._wrap(name, getattr(pin, name)))
+
+    def _wrap(self, name, fn):
+        def counted(*args):
+            self.count[name] += 1
+            return fn(*args)
+
+        return counted
+
+    def take(self):
+        out, self.count = self.count, dict.fromkeys(self.NAMES, 0)
+        return out
+
+
+def _read(tr, *names):
+    for name in names:
+        getattr(tr, name)
+
+
+def test_one_pass_of_pinocchio_calls_a_sample_and_none_for_signals_not_read(monkeypatch):
+    robot = pp.load_model("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2), cancel_potential=False)
+    tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=2.0, n_out=101, setpoints=[(1.0, [-0.3])])
+    N = len(tr)
+    counter = _Counter(monkeypatch)
+    _read(tr, "K", "y_d", "det_K")  # M and grad V only
+    assert counter.take() == dict(zip(_Counter.NAMES, (N, 0, N, 0), strict=True))
+    _read(tr, "tau", "qdd", "u")  # the Coriolis matrix, once a sample; tau and qdd share it
+    assert counter.take() == dict(zip(_Counter.NAMES, (0, N, 0, 0), strict=True))
+    # V_u and V_a a sample (and V(0, 0) once a segment), V_N(q_u) at each segment's start
+    _read(tr, "H_d", "U", "z1", "z2")
+    calls = counter.take()
+    assert calls["computePotentialEnergy"] == 2 * N + 2
+    assert calls["computeCoriolisMatrix"] == calls["computeGeneralizedGravity"] == 0
+    assert calls["crba"] <= 2 * (sum(pp.robot.COUPLING_NODES) + 1)  # two quadratures
+    assert not tr.diagnostics_pending
+
+
+def test_reading_tau_alone_computes_no_energy(monkeypatch):
+    robot = pp.load_model("overhead_crane")
+    ctrl = pp.PIDPBC(robot, GAINS["overhead_crane"], np.zeros(4))
+    tr = pp.simulate(ctrl, np.array([0.3, -0.2, -0.5, 0.4]), t_final=1.0, n_out=31)
+    counter = _Counter(monkeypatch)
+    _read(tr, "tau")
+    N = len(tr)
+    assert counter.take() == dict(zip(_Counter.NAMES, (N, N, N, 0), strict=True))
+    assert tr.diagnostics_pending and "H_d" not in tr.__dict__ and "qdd" not in tr.__dict__
+
+
+class _Delegate:
+    """A controller of the protocol with ``diagnostics`` but no ``signal_batch``."""
+
+    def __init__(self, ctrl):
+        self.inner = ctrl
+        self.robot, self.q_star, self.state_size = ctrl.robot, ctrl.q_star, ctrl.state_size
+
+    def initial_state(self, q0, v0):
+        return self.inner.initial_state(q0, v0)
+
+    def control(self, q, v, xi):
+        return self.inner.control(q, v, xi)
+
+    def diagnostics(self, q, v, xi, tau, aux, period):
+        return self.inner.diagnostics(q, v, xi, tau, aux, period)
+
+
+def test_a_controller_with_diagnostics_only_gets_the_same_signals():
+    robot = pp.load_model("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
+    a = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, n_out=21)
+    b = pp.simulate(_Delegate(ctrl), pp.SEC_6_2.q0, t_final=1.0, n_out=21)
+    np.testing.assert_array_equal(a.q, b.q)
+    for key in ("tau", "qdd", "u", "z1", "y_d", "K", "det_K", "H_d", "U"):
+        x, y = getattr(a, key), getattr(b, key)
+        assert np.abs(x - y).max() <= TOL_SIGNAL * np.abs(y).max(), key
+    assert a.z2 is None and b.z2 is None
+
+
+def test_batch_of_no_samples_is_empty():
+    robot = pp.load_model("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
+    b = SignalBatch(ctrl, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros((0, 1)))
+    assert b.torque().shape == (0, 1)
+    assert b.acceleration(np.zeros((0, 1))).shape == (0, 2)
+    values = b.values(_diagnostics.NAMES, np.zeros((0, 1)))
+    assert values["K"].shape == (0, 1, 1) and values["H_d"].shape == (0,)
+    assert values["z2"] is None
