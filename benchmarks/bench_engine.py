@@ -8,7 +8,11 @@ taken in this one run (minimum over ``--repeats``):
    (tau, u, y_d, K, det_K, H_d, U, qdd) over the same run with ``n_out=2``. Aim <= 1.3.
    Also printed: the same call without reading them (they are evaluated on first access);
    its excess is the recording of the states, mostly DOP853's dense output (three more
-   evaluations of the vector field in every step that holds a sample).
+   evaluations of the vector field in every step that holds a sample); and the cost of
+   reading them a sample against its floor, a bare loop over the recorded states making the
+   Pinocchio calls the signals need (``pin.crba``, ``pin.computeCoriolisMatrix``,
+   ``pin.computeGeneralizedGravity``, ``pin.computePotentialEnergy`` for V_u(q_u)) and
+   nothing else.
 2. **closed loop / bare solve_ivp**: ``simulate(..., n_out=2)`` over
    ``scipy.integrate.solve_ivp(method="DOP853")`` whose vector field makes the same calls
    (``pin.crba``, ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity`` in the
@@ -101,6 +105,25 @@ def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
     return np.concatenate([xf[:n][idx], xf[n : 2 * n][idx]]), count[0]
 
 
+def _signal_floor(robot: pp.Robot, tr: pp.Trajectory) -> float:
+    """The Pinocchio calls the recorded signals need, over the states of ``tr``: seconds."""
+    model, data = robot.model, robot.data
+    inv = robot.tangent_index
+    Q = np.ascontiguousarray(tr.q if inv is None else tr.q[:, inv])
+    V = np.ascontiguousarray(tr.v if inv is None else tr.v[:, inv])
+    QU = Q.copy()
+    QU[:, robot.velocity_index[robot.s :]] = 0.0  # (q_u, 0) for V_u
+    crba, cor, grav = pin.crba, pin.computeCoriolisMatrix, pin.computeGeneralizedGravity
+    energy = pin.computePotentialEnergy
+    t0 = time.perf_counter()
+    for q, v, qu in zip(Q, V, QU, strict=True):
+        crba(model, data, q)
+        cor(model, data, q, v)
+        grav(model, data, q)
+        energy(model, data, qu)
+    return time.perf_counter() - t0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (min kept)")
@@ -118,10 +141,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=n_out, rtol=RTOL, atol=ATOL, **kw
         )
 
+    reads: list[float] = []  # the time of the reads alone, each round
+
     def run_and_read() -> pp.Trajectory:
         tr = run(1001)
+        t0 = time.perf_counter()
         for name in DIAGNOSTICS:
             getattr(tr, name)
+        reads.append(time.perf_counter() - t0)
         return tr
 
     run(2)  # warm up (Numba cache, imports)
@@ -129,6 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     # interleaved rounds, the minimum of each kept: every measure sees the same machine load
     best = {"2": math.inf, "lazy": math.inf, "read": math.inf, "bare": math.inf}
+    best["floor"] = math.inf
     for _ in range(args.repeats):
         for key, fn in (
             ("2", lambda: run(2)),
@@ -143,6 +171,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     tr2 = res
                 if key == "bare":
                     x_bare, nfev_bare = res
+                if key == "read":
+                    tr1001 = res
+        best["floor"] = min(best["floor"], _signal_floor(robot, tr1001))
     t2, t1001_lazy, t1001, tb = best["2"], best["lazy"], best["read"], best["bare"]
     print("1. diagnostics of the README's call (1001 samples) over the same run with 2")
     print(
@@ -152,6 +183,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= 1.3); "
         f"not read: {t1001_lazy / t2:.2f}"
+    )
+    N = len(tr1001)
+    read_us = min(reads) / N * 1e6
+    floor_us = best["floor"] / N * 1e6
+    print(
+        f"   reading the signals: {read_us:.2f} us a sample ({N} samples); floor of its "
+        f"Pinocchio calls {floor_us:.2f} us a sample ({read_us / floor_us:.2f}x)"
     )
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
     print("2. closed loop, 2 samples, over a bare solve_ivp(DOP853) on the same calls")

@@ -37,10 +37,15 @@ from . import _kernels
 from .errors import PidPbcError
 from .robot import symmetrize_upper
 
-__all__ = ["SignalBatch", "batch_numpy", "pidpbc_diagnostics"]
+__all__ = ["SignalBatch", "batch_numpy", "coupling_potentials", "pidpbc_diagnostics"]
 
 #: The diagnostics a :class:`SignalBatch` gives (those of ``Trajectory``).
 NAMES = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
+
+
+def _stack(arrays: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
+    """Pinocchio's per-sample results as one array (concatenate: the cheapest copy)."""
+    return np.concatenate(arrays).reshape(shape) if arrays else np.zeros(shape)
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -181,10 +186,10 @@ class SignalBatch:
             for qp, vp in zip(QP, VP, strict=True):
                 Cs.append(cor(model, data, qp, vp))
         if need_m:
-            self._M = np.array(Ms, dtype=float).reshape(N, n, n)
-            self._g = np.array(gs, dtype=float).reshape(N, n)
+            self._M = _stack(Ms, (N, n, n))
+            self._g = _stack(gs, (N, n))
         if need_c:
-            self._C = np.array(Cs, dtype=float).reshape(N, n, n)
+            self._C = _stack(Cs, (N, n, n))
 
     def _spring(self) -> np.ndarray:
         robot = self.ctrl.robot
@@ -241,12 +246,18 @@ class SignalBatch:
     # ------------------------------------------------------------------ signals
     def law_z1(self) -> np.ndarray:
         """z1 (N, m) as the control law reads it: the integrator of xi, or eq. (24) [z11] at
-        q (static form: :meth:`PIDPBC.initial_integrator`, one quadrature a sample, as in the
-        run)."""
-        ctrl, m = self.ctrl, self.ctrl.robot.m
+        q (static form: :meth:`PIDPBC.initial_integrator`, with its quadrature of V_N done for
+        all samples at once by :func:`coupling_potentials`)."""
+        ctrl, s, m = self.ctrl, self.ctrl.robot.s, self.ctrl.robot.m
         if ctrl.form == "integrator":
             return np.ascontiguousarray(self.xi[:, :m])
-        return np.array([ctrl.initial_integrator(qk) for qk in self.q]).reshape(self.N, m)
+        g = ctrl.gains
+        VN = coupling_potentials(ctrl.robot, self.q[:, :s])
+        return (
+            g.ka * (self.q[:, s:] - ctrl.q_star[s:])
+            + (g.ka - g.ku) * (VN - ctrl.coupling_potential_star)
+            + ctrl.z1_equilibrium
+        )
 
     def torque(self) -> np.ndarray:
         """The control law at every sample (N, m) [N] or [N m]: NaN where it is undefined
@@ -388,7 +399,7 @@ def _coupling_potential(
     form from z1 itself, which integrates y_d: along the motion
     :math:`z_1(t) - z_1(t_0) = k_a (q_a(t) - q_a(t_0)) + (k_a - k_u)(V_N(t) - V_N(t_0))`,
     with one quadrature at the segment's first sample; else (sampled data, where z1 follows
-    Tustin's rule) by quadrature at every sample.
+    Tustin's rule) by quadrature at every sample (:func:`coupling_potentials`).
     """
     robot, g = ctrl.robot, ctrl.gains
     s, m, N = robot.s, robot.m, len(q)
@@ -398,7 +409,62 @@ def _coupling_potential(
         VN0 = robot.coupling_potential(q[0, :s])
         dz = xi[:, :m] - xi[0, :m] - g.ka * (q[:, s:] - q[0, s:])
         return VN0 + dz / (g.ka - g.ku)
-    return np.array([robot.coupling_potential(qk[:s]) for qk in q]).reshape(N, m)
+    return coupling_potentials(robot, q[:, :s])
+
+
+def coupling_potentials(robot: Any, q_u: np.ndarray) -> np.ndarray:
+    """:meth:`Robot.coupling_potential` at N points q_u (N, s) at once: (N, m).
+
+    The same line integral :math:`V_N(q_u) = \\int_0^1 m_{aa}^{-1} m_{au}(t q_u)\\, q_u\\, dt`
+    by the same Gauss-Legendre rules (:data:`~pidpbc_pin.robot.COUPLING_NODES`, 12 and 24
+    nodes) and the same acceptance test, with the ``pin.crba`` calls of every node of every
+    point in one loop and the sums vectorised over the points; a point whose two rules
+    disagree is passed to :meth:`Robot.coupling_potential` (its adaptive quadrature).
+    """
+    from .robot import COUPLING_EPSABS, COUPLING_EPSREL, COUPLING_NODES
+
+    q_u = np.asarray(q_u, dtype=float)
+    N, s, n, m = len(q_u), robot.s, robot.n, robot.m
+    out = np.zeros((N, m))
+    rows = np.flatnonzero(np.any(q_u != 0.0, axis=1))  # V_N(0) = 0
+    if rows.size == 0:
+        return out
+    qu = q_u[rows]
+    idx = robot.velocity_index
+    pa, pu = idx[s:][:, None], idx[:s][None, :]
+    ri, ci = np.minimum(pa, pu), np.maximum(pa, pu)  # m_au in crba's upper triangle
+    m_aa = robot.mass_matrix(np.zeros(n))[s:, s:]
+    rules = []
+    for k in COUPLING_NODES:
+        x, w = np.polynomial.legendre.leggauss(k)
+        rules.append((0.5 * (x + 1.0), 0.5 * w))
+    ts = np.concatenate([t for t, _ in rules])
+    Q = np.zeros((ts.size, rows.size, n))
+    Q[:, :, :s] = ts[:, None, None] * qu[None]
+    Q = Q.reshape(-1, n)
+    model, data = robot.model, robot.data
+    if robot.has_continuous_joints:
+        QP: Any = [robot.configuration_unchecked(x) for x in Q]
+    else:
+        inv = robot.tangent_index
+        QP = Q if inv is None else np.ascontiguousarray(Q[:, inv])
+    crba = pin.crba
+    Ms = _stack([crba(model, data, x) for x in QP], (len(Q), n, n))
+    blocks = Ms[:, ri, ci].reshape(ts.size, rows.size, m, s)
+    f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
+    sums, start = [], 0
+    for t, w in rules:
+        acc = w[0] * f[start]
+        for j in range(1, t.size):
+            acc = acc + w[j] * f[start + j]
+        sums.append(np.linalg.solve(m_aa, acc.T).T)
+        start += t.size
+    coarse, fine = sums
+    ok = np.all(np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine), axis=1)
+    out[rows[ok]] = fine[ok]
+    for r in rows[~ok]:
+        out[r] = robot.coupling_potential(q_u[r])
+    return out
 
 
 def pidpbc_diagnostics(

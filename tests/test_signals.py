@@ -300,3 +300,35 @@ def test_batch_of_no_samples_is_empty():
     values = b.values(_diagnostics.NAMES, np.zeros((0, 1)))
     assert values["K"].shape == (0, 1, 1) and values["H_d"].shape == (0,)
     assert values["z2"] is None
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_coupling_potentials_at_once_are_the_quadrature_per_point(name):
+    robot = pp.load_model(name)
+    q_u = np.random.default_rng(5).uniform(-0.6, 0.6, (25, robot.s))
+    q_u[4] = 0.0
+    got = _diagnostics.coupling_potentials(robot, q_u)
+    expected = np.array([robot.coupling_potential(x) for x in q_u]).reshape(got.shape)
+    assert np.all(got[4] == 0.0)
+    assert np.abs(got - expected).max() <= TOL_SIGNAL * np.abs(expected).max(), name
+
+
+def test_coupling_potentials_fall_back_to_the_adaptive_quadrature(monkeypatch):
+    """Where the two Gauss-Legendre rules disagree (here: a zero tolerance), the point goes
+    to Robot.coupling_potential."""
+    robot = pp.load_model("overhead_crane")
+    q_u = np.random.default_rng(6).uniform(-0.5, 0.5, (6, robot.s))
+    calls = []
+    per_point = robot.coupling_potential
+
+    def counted(x, **kw):
+        calls.append(x)
+        return per_point(x, **kw)
+
+    monkeypatch.setattr(pp.robot, "COUPLING_EPSABS", 0.0)
+    monkeypatch.setattr(pp.robot, "COUPLING_EPSREL", 0.0)
+    monkeypatch.setattr(robot, "coupling_potential", counted)
+    got = _diagnostics.coupling_potentials(robot, q_u)
+    assert len(calls) >= 1
+    expected = np.array([per_point(x) for x in q_u])
+    assert np.abs(got - expected).max() <= TOL_SIGNAL * np.abs(expected).max()
