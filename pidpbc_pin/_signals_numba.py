@@ -23,22 +23,11 @@ the terms that need it (tau, S, a) are NaN.
 
 from __future__ import annotations
 
-from typing import Any
-
-import numba
 import numpy as np
 
 from ._kernels_numba import _njit
 
 __all__ = ["batch_signals"]
-
-
-def _inline(fn: Any) -> Any:
-    """:func:`~pidpbc_pin._kernels_numba._njit` of a function inlined into its caller."""
-    try:
-        return numba.njit(cache=True, inline="always")(fn)
-    except RuntimeError:  # no cache locator: the caller is compiled in every process anyway
-        return numba.njit(inline="always")(fn)
 
 
 @_njit
@@ -87,7 +76,7 @@ def _lu_inplace(a, x):
     return det
 
 
-@_inline
+@_njit
 def _sample(Mu, Cp, gp, spring, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel, with_c, w, k):
     """The signals of sample ``k`` into row k of the outputs; ``w`` holds the outputs and
     the work arrays (see :func:`_batch`)."""
