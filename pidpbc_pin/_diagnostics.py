@@ -28,6 +28,7 @@ continuous integrator form) instead of a quadrature per sample.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -406,10 +407,18 @@ def _coupling_potential(
     if aux is not None:
         return np.asarray(aux, dtype=float).reshape(N, m)
     if ctrl.form == "integrator" and period == 0.0 and N:
-        VN0 = robot.coupling_potential(q[0, :s])
+        VN0 = coupling_potentials(robot, q[:1, :s])[0]
         dz = xi[:, :m] - xi[0, :m] - g.ka * (q[:, s:] - q[0, s:])
         return VN0 + dz / (g.ka - g.ku)
     return coupling_potentials(robot, q[:, :s])
+
+
+@functools.lru_cache(maxsize=8)
+def _gauss_legendre_01(k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of the k-point Gauss-Legendre rule on [0, 1] (those of
+    :meth:`Robot.coupling_potential`), computed once."""
+    x, w = np.polynomial.legendre.leggauss(k)
+    return 0.5 * (x + 1.0), 0.5 * w
 
 
 def coupling_potentials(robot: Any, q_u: np.ndarray) -> np.ndarray:
@@ -434,10 +443,7 @@ def coupling_potentials(robot: Any, q_u: np.ndarray) -> np.ndarray:
     pa, pu = idx[s:][:, None], idx[:s][None, :]
     ri, ci = np.minimum(pa, pu), np.maximum(pa, pu)  # m_au in crba's upper triangle
     m_aa = robot.mass_matrix(np.zeros(n))[s:, s:]
-    rules = []
-    for k in COUPLING_NODES:
-        x, w = np.polynomial.legendre.leggauss(k)
-        rules.append((0.5 * (x + 1.0), 0.5 * w))
+    rules = [_gauss_legendre_01(k) for k in COUPLING_NODES]
     ts = np.concatenate([t for t, _ in rules])
     Q = np.zeros((ts.size, rows.size, n))
     Q[:, :, :s] = ts[:, None, None] * qu[None]
