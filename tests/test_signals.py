@@ -332,3 +332,22 @@ def test_coupling_potentials_fall_back_to_the_adaptive_quadrature(monkeypatch):
     assert len(calls) >= 1
     expected = np.array([per_point(x) for x in q_u])
     assert np.abs(got - expected).max() <= TOL_SIGNAL * np.abs(expected).max()
+
+
+def test_without_numba_the_numpy_batch_gives_the_same_signals(monkeypatch):
+    """With the kernel unavailable the law and the batch take their NumPy paths."""
+    robot = pp.load_model("overhead_crane")
+    q0 = np.array([0.3, -0.2, -0.5, 0.4])
+    a = pp.simulate(pp.PIDPBC(robot, GAINS["overhead_crane"], np.zeros(4)), q0, t_final=0.5)
+    keys = ("tau", "y_d", "K", "det_K", "H_d", "U")
+    compiled = {k: getattr(a, k) for k in keys}
+    monkeypatch.setattr(_kernels, "torque_exact_compiled", None)
+    ctrl = pp.PIDPBC(robot, GAINS["overhead_crane"], np.zeros(4))  # its law: the NumPy path
+    b = pp.simulate(ctrl, q0, t_final=0.5)
+    law = np.array([ctrl.torque(q, v, z) for q, v, z in zip(b.q, b.v, b.z1, strict=True)])
+    assert np.abs(b.tau - law).max() <= TOL_SIGNAL * np.abs(law).max()
+    batch = SignalBatch(ctrl, a.q, a.v, a.xi)  # the NumPy batch on the compiled run's states
+    got = {"tau": batch.torque(), **batch.values(keys[1:], None)}
+    for key in keys:
+        scale = np.abs(compiled[key]).max()
+        assert np.abs(got[key] - compiled[key]).max() <= TOL_TWO_WAYS * scale, key
