@@ -77,13 +77,12 @@ def _lu_inplace(a, x):
 
 
 @_njit
-def _sample(Mu, Cp, gp, spring, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel, with_c, w, k):
-    """The signals of sample ``k`` into row k of the outputs; ``w`` holds the outputs and
-    the work arrays (see :func:`_batch`)."""
-    tau, detk, yd, K, Y, acc, gv, quad, M, C, R, m_aa, Ai, X, T, Xdv, e, GY, rhs, lu = w
+def _solve_model(Mu, Cp, gp, spring, idx, v, s, cancel, with_c, w, k):
+    """M, C and grad V in the paper's order, then [Y | qdd0 | a] = M^-1 [G | r | -C v - grad V]
+    into R, m_aa^-1 into Ai and X = m_aa^-1 m_au."""
+    gv, M, C, R, m_aa, Ai, X, lu = w[6], w[8], w[9], w[10], w[11], w[12], w[13], w[19]
     n = Mu.shape[0]
     m = n - s
-    kd = ka - ku
     for i in range(n):
         pi = idx[i]
         gv[k, i] = gp[pi] + spring[i]
@@ -91,7 +90,6 @@ def _sample(Mu, Cp, gp, spring, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel, w
             pj = idx[j]
             M[i, j] = Mu[pi, pj] if pi <= pj else Mu[pj, pi]
             C[i, j] = Cp[pi, pj] if with_c else 0.0
-    # [Y | qdd0 | a] = M^-1 [G | r | -C v - grad V]
     for i in range(n):
         for j in range(m):
             R[i, j] = 1.0 if i == s + j else 0.0
@@ -117,6 +115,17 @@ def _sample(Mu, Cp, gp, spring, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel, w
             for q in range(m):
                 a += Ai[i, q] * M[s + q, j]
             X[i, j] = a
+
+
+@_njit
+def _gain_and_torque(v, z1, s, ke, ka, ku, KP, KI, KD, cancel, with_c, w, k):
+    """y_d, Xdot qdot_u (Mdot = C + C^T), K, det K and tau of eq. (14) [bark], and Y, a."""
+    tau, detk, yd, K, Y, acc, gv = w[0], w[1], w[2], w[3], w[4], w[5], w[6]
+    C, R, Ai, X, T, Xdv = w[9], w[10], w[12], w[13], w[14], w[15]
+    e, GY, rhs, lu = w[16], w[17], w[18], w[19]
+    n = v.shape[0]
+    m = n - s
+    kd = ka - ku
     for i in range(m):
         for j in range(s):
             a = C[s + i, j] + C[j, s + i]
@@ -162,7 +171,13 @@ def _sample(Mu, Cp, gp, spring, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel, w
         acc[k, i] = R[i, m + 1] if with_c else np.nan
         for j in range(m):
             Y[k, i, j] = R[i, j]
-    # 1/2 qdot_u^T (m_uu - m_au^T X) qdot_u and 1/2 e^T m_aa e
+
+
+@_njit
+def _quadratic_forms(v, s, w, k):
+    """1/2 qdot_u^T (m_uu - m_au^T X) qdot_u and 1/2 e^T m_aa e, e = X qdot_u + qdot_a."""
+    quad, M, m_aa, X, e = w[7], w[8], w[11], w[13], w[16]
+    m = v.shape[0] - s
     hu = 0.0
     for i in range(s):
         for j in range(s):
@@ -213,10 +228,9 @@ def _batch(Mu, Cp, gp, spring, idx, V, Z1, params, gains, with_c):
     w = outputs + work
     for k in range(N):
         Ck = Cp[k] if with_c else Cp[0]
-        _sample(
-            Mu[k], Ck, gp[k], spring[k], idx, V[k], Z1[k], s, ke, ka, ku, KP, KI, KD, cancel,
-            with_c, w, k,
-        )  # fmt: skip
+        _solve_model(Mu[k], Ck, gp[k], spring[k], idx, V[k], s, cancel, with_c, w, k)
+        _gain_and_torque(V[k], Z1[k], s, ke, ka, ku, KP, KI, KD, cancel, with_c, w, k)
+        _quadratic_forms(V[k], s, w, k)
     return outputs
 
 
