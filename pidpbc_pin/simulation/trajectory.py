@@ -2,13 +2,13 @@
 
 The arrays every controller gives (t, q, v, xi, q_star) are filled when the run ends; the
 torque and acceleration at the samples (tau, qdd) and the signals of the PID-PBC (z1, z2, u,
-y_d, K, det_K, H_d, U, from the controller's optional ``diagnostics`` member, see
-:mod:`pidpbc_pin.simulation.protocol`; ``None`` for a controller without one) are evaluated
-on first access (:data:`LAZY`), each one when it is first read, from one pass of Pinocchio
-calls over the samples that the signals share, so a run whose signals are never read does
-not pay for them. Pickling or saving a trajectory evaluates
-them first. They are functions of the recorded states and of the controller objects, which
-must not be changed in between.
+y_d, K, det_K, H_d, U, from the controller's optional ``signal_batch`` or ``diagnostics``
+member, see :mod:`pidpbc_pin.simulation.protocol`; ``None`` for a controller without one) are
+evaluated on first access (:data:`LAZY`), each one when it is first read, from one pass of
+Pinocchio calls over the samples that the signals share, so a run whose signals are never
+read does not pay for them. Pickling or saving a trajectory evaluates them first. They are
+functions of the recorded states and of the controller objects, which must not be changed
+in between.
 """
 
 from __future__ import annotations
