@@ -52,7 +52,7 @@ import numpy as np
 import pidpbc_pin as pp
 from pidpbc_pin import batch
 
-GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+GAINS = pp.SEC_6_2.gains  # the paper's Sec. 6.2 gains
 #: the README's gain-check domain of the pendulum [rad], and a cart range [m]
 PENDULUM = (-0.35, 0.87)
 CART = (-1.0, 1.0)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import time
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -121,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (min kept)")
     args = ap.parse_args(argv)
     ctrl = SCENARIO.controller()
+    robot = ctrl.robot
     from pidpbc_pin import _kernels
 
     if _kernels.torque_exact_compiled is None:
@@ -143,6 +145,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return tr
 
     run(2)  # warm up (Numba cache, imports)
+    pp.simulate(ctrl, Q0, t_final=0.01, control_period=1e-3)  # and the sampled-data kernels
     _bare_solve_ivp(ctrl)
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     # interleaved rounds, the minimum of each kept: every measure sees the same machine load

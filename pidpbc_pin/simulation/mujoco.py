@@ -646,7 +646,7 @@ def _result(
     else:  # the signals stay deferred; qdd is MuJoCo's, not the Pinocchio plant's
 
         def evaluate(part: str = "all") -> dict[str, Any]:
-            values = pending(part)
+            values = {} if part == "qdd" else pending(part)  # qdd: MuJoCo's own
             values["qdd"] = qdd
             return values
 
