@@ -698,6 +698,11 @@ def _plan(
     N = _batch_size(sizes)
     given = {_PER_RUN[a] for a, val in per_run.items() if val is not None}
     extras = _extras(lists, N, given, accepted)
+    for extra in extras:
+        # the controller's own model as a run's plant is the nominal plant (plant=None): in
+        # a worker the two must stay one object, as in the caller's direct simulate()
+        if extra.get("plant") is robot:
+            extra["plant"] = None
     seeds = per_run.get("seeds")
     if isinstance(seeds, (int, np.integer)):
         for i, seed in enumerate(_spawn_seeds(int(seeds), N)):
