@@ -35,18 +35,33 @@ from .robot import symmetrize_upper
 
 __all__ = [
     "HAVE_NUMBA",
+    "closed_loop_field_compiled",
     "drift_numpy",
     "gain_numpy",
+    "model_acceleration_compiled",
     "pack",
+    "pack_field",
     "torque_exact_compiled",
     "torque_exact_numpy",
 ]
 
-# Bound by _load_compiled on the first read of either (through __getattr__): whether Numba's
-# kernel loaded, and that kernel, (M_upper, C, g, spring_grad, idx, v, z1, params, gains) ->
-# (tau, det K, y_d), or None without Numba.
+# Bound by _load_compiled on the first read of any (through __getattr__): whether Numba's
+# kernels loaded, and those kernels, or None without Numba:
+# torque_exact_compiled (M_upper, C, g, spring_grad, idx, v, z1, params, gains) -> (tau,
+# det K, y_d); closed_loop_field_compiled (M_upper, C, g, x, pack) -> (dx/dt, ok), the fused
+# vector field of the closed loop on the model (pack from pack_field); and
+# model_acceleration_compiled (M_upper, C, g, spring_grad, idx, v, tau, s) -> qdd, the
+# model's forward dynamics by LU of M (the arithmetic of the fused field).
 HAVE_NUMBA: bool
 torque_exact_compiled: Callable[..., tuple[np.ndarray, float, np.ndarray]] | None
+closed_loop_field_compiled: Callable[..., tuple[np.ndarray, bool]] | None
+model_acceleration_compiled: Callable[..., np.ndarray] | None
+_COMPILED = (
+    "HAVE_NUMBA",
+    "closed_loop_field_compiled",
+    "model_acceleration_compiled",
+    "torque_exact_compiled",
+)
 
 
 def gain_numpy(
@@ -135,7 +150,8 @@ def _load_compiled() -> None:
     Without a working Numba the NumPy path serves, with a warning: it is an order of magnitude
     slower (about 20x per torque of the 2-DOF inclined cart-pendulum).
     """
-    global HAVE_NUMBA, torque_exact_compiled
+    global HAVE_NUMBA, torque_exact_compiled, closed_loop_field_compiled
+    global model_acceleration_compiled
     try:
         from . import _kernels_numba
     except (ImportError, OSError) as exc:  # numba missing or broken
@@ -149,14 +165,17 @@ def _load_compiled() -> None:
             stacklevel=3,
         )
         HAVE_NUMBA, torque_exact_compiled = False, None
+        closed_loop_field_compiled = model_acceleration_compiled = None
     else:
         HAVE_NUMBA, torque_exact_compiled = True, _kernels_numba.torque_exact_packed
+        closed_loop_field_compiled = _kernels_numba.closed_loop_field
+        model_acceleration_compiled = _kernels_numba.model_acceleration
 
 
 def __getattr__(name: str) -> Any:
-    # HAVE_NUMBA and torque_exact_compiled are set on first read: Numba's import costs a few
-    # tenths of a second, paid at the first torque evaluation rather than at import.
-    if name in ("HAVE_NUMBA", "torque_exact_compiled"):
+    # the compiled names are set on first read: Numba's import costs a few tenths of a
+    # second, paid at the first torque evaluation rather than at import.
+    if name in _COMPILED:
         _load_compiled()
         return globals()[name]
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
@@ -179,3 +198,30 @@ def pack(
     params = np.array([s, 1.0 if cancel else 0.0, ke, ka, ku], dtype=float)
     gains = np.ascontiguousarray(np.stack([KP, KI, KD]).astype(float))
     return params, gains
+
+
+def pack_field(
+    s: int,
+    cancel: bool,
+    ke: float,
+    ka: float,
+    ku: float,
+    det_floor: float,
+    KP: np.ndarray,
+    KI: np.ndarray,
+    KD: np.ndarray,
+    idx: np.ndarray,
+) -> np.ndarray:
+    """The one parameter array of ``closed_loop_field_compiled`` (each argument of a Numba
+    call costs about 0.1 us to dispatch):
+
+    ``[s, cancel, ke, ka, ku, det_floor, K_P, K_I, K_D (row by row), idx, q, det K]``, the
+    last n + 1 entries (zeros here) being where the kernel leaves the q and det K of its last
+    call.
+    """
+    n = len(idx)
+    head = [float(s), 1.0 if cancel else 0.0, ke, ka, ku, det_floor]
+    parts = [np.array(head, dtype=float)]
+    parts += [np.ascontiguousarray(g, dtype=float).reshape(-1) for g in (KP, KI, KD)]
+    parts += [np.asarray(idx, dtype=float), np.zeros(n + 1)]
+    return np.concatenate(parts)

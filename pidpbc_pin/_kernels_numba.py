@@ -18,7 +18,14 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["rk4_finish", "rk4_gather", "rk4_stage", "torque_exact_packed"]
+__all__ = [
+    "closed_loop_field",
+    "model_acceleration",
+    "rk4_finish",
+    "rk4_gather",
+    "rk4_stage",
+    "torque_exact_packed",
+]
 
 _warned = False
 
@@ -42,15 +49,16 @@ def _njit(fn: Callable[..., Any]) -> Any:
 
 
 @_njit
-def _lu_solve(A, B):
-    """Solve A X = B by Gaussian elimination with partial pivoting; returns (X, det A).
+def _lu_factor(A):
+    """LU factors of A with partial pivoting: (LU, pivot rows, det A); det 0 where a pivot is
+    exactly 0 (then the factors are unusable and :func:`_lu_apply` gives NaN).
 
-    For the tiny systems of the torque law, where LAPACK's call overhead dominates.
+    For the tiny systems of the torque law, where LAPACK's call overhead dominates. The
+    arithmetic is that of Gaussian elimination on [A | B], step by step.
     """
     n = A.shape[0]
-    k = B.shape[1]
     a = A.copy()
-    x = B.copy()
+    piv = np.empty(n, dtype=np.int64)
     det = 1.0
     for c in range(n):
         p = c
@@ -59,21 +67,40 @@ def _lu_solve(A, B):
             if abs(a[r, c]) > big:
                 big = abs(a[r, c])
                 p = r
+        piv[c] = p
         if p != c:
             det = -det
-            for j in range(n):
+            for j in range(c, n):  # the multipliers left of c stay where they were made
                 a[c, j], a[p, j] = a[p, j], a[c, j]
+        d = a[c, c]
+        det *= d
+        if d == 0.0:
+            return a, piv, 0.0
+        for r in range(c + 1, n):
+            f = a[r, c] / d
+            a[r, c] = f
+            if f != 0.0:
+                for j in range(c + 1, n):
+                    a[r, j] -= f * a[c, j]
+    return a, piv, det
+
+
+@_njit
+def _lu_apply(a, piv, det, B):
+    """X = A^-1 B from the factors of :func:`_lu_factor` (NaN where det A = 0)."""
+    n = a.shape[0]
+    k = B.shape[1]
+    x = B.copy()
+    if det == 0.0:
+        return x * np.nan
+    for c in range(n):
+        p = piv[c]
+        if p != c:
             for j in range(k):
                 x[c, j], x[p, j] = x[p, j], x[c, j]
-        piv = a[c, c]
-        det *= piv
-        if piv == 0.0:
-            return x * np.nan, 0.0
         for r in range(c + 1, n):
-            f = a[r, c] / piv
+            f = a[r, c]
             if f != 0.0:
-                for j in range(c, n):
-                    a[r, j] -= f * a[c, j]
                 for j in range(k):
                     x[r, j] -= f * x[c, j]
     for c in range(n - 1, -1, -1):
@@ -82,18 +109,25 @@ def _lu_solve(A, B):
             for r in range(c + 1, n):
                 acc -= a[c, r] * x[r, j]
             x[c, j] = acc / a[c, c]
-    return x, det
+    return x
 
 
 @_njit
-def _torque_exact_nb(
-    M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel
-):
-    # explicit loops: numba's matrix products go through BLAS, whose call overhead
-    # dominates at these sizes
+def _lu_solve(A, B):
+    """Solve A X = B by Gaussian elimination with partial pivoting; returns (X, det A)."""
+    a, piv, det = _lu_factor(A)
+    return _lu_apply(a, piv, det, B), det
+
+
+# ---------------------------------------------------------------------- the torque law
+# Explicit loops: Numba's matrix products go through BLAS, whose call overhead dominates at
+# these sizes. The steps below are those of pidpbc_pin._kernels.torque_exact_numpy.
+
+
+@_njit
+def _paper_terms(M_upper, Cp, g_pin, spring_grad, idx):
+    """M (symmetrised from crba's upper triangle), C and grad V in the paper's order."""
     n = M_upper.shape[0]
-    m = n - s
-    kd = ka - ku
     M = np.empty((n, n))
     C = np.empty((n, n))
     grad_V = np.empty(n)
@@ -104,7 +138,14 @@ def _torque_exact_nb(
             pj = idx[j]
             M[i, j] = M_upper[pi, pj] if pi <= pj else M_upper[pj, pi]
             C[i, j] = Cp[pi, pj]
-    # [Y | qdd0] = M^-1 [G | r]
+    return M, C, grad_V
+
+
+@_njit
+def _drift_columns(C, grad_V, v, s, cancel):
+    """[G | r], r = -C qdot - (grad_u V, 0) (or -C qdot - grad V without cancellation)."""
+    n = C.shape[0]
+    m = n - s
     R = np.zeros((n, m + 1))
     for i in range(m):
         R[s + i, i] = 1.0
@@ -115,8 +156,16 @@ def _torque_exact_nb(
         if (not cancel) or i < s:
             acc -= grad_V[i]
         R[i, m] = acc
-    Y, _ = _lu_solve(M, R)
-    # m_aa^-1
+    return R
+
+
+@_njit
+def _coupling(M, C, v, s, ka, ku):
+    """X = m_aa^-1 m_au, Xdot qdot_u with Xdot = m_aa^-1 (mdot_au - mdot_aa X), Mdot = C +
+    C^T, and y_d = (ka - ku) X qdot_u + ka qdot_a (eq. (13) [yd1])."""
+    n = M.shape[0]
+    m = n - s
+    kd = ka - ku
     m_aa = np.empty((m, m))
     eye = np.zeros((m, m))
     for i in range(m):
@@ -124,7 +173,6 @@ def _torque_exact_nb(
         for j in range(m):
             m_aa[i, j] = M[s + i, s + j]
     Ai, _ = _lu_solve(m_aa, eye)
-    # X = m_aa^-1 m_au, Xdot = m_aa^-1 (mdot_au - mdot_aa X), Mdot = C + C^T
     X = np.zeros((m, s))
     for i in range(m):
         for j in range(s):
@@ -152,7 +200,15 @@ def _torque_exact_nb(
             acc2 += X[i, j] * v[j]
         Xdot_v[i] = acc
         yd[i] = kd * acc2 + ka * v[s + i]
-    # Gamma [Y | qdd0]
+    return X, Xdot_v, yd
+
+
+@_njit
+def _gain_system(Y, X, Xdot_v, yd, z1, s, ke, ka, ku, KP, KI, KD):
+    """K = ke I + K_D Gamma Y_G and the right side -K_P y_d - K_I z1 - S of K u = ...,
+    S = K_D (Gamma qdd_0 + (ka - ku) Xdot qdot_u), from [Y_G | qdd_0] = M^-1 [G | r]."""
+    m = X.shape[0]
+    kd = ka - ku
     GY = np.empty((m, m + 1))
     for i in range(m):
         for j in range(m + 1):
@@ -175,10 +231,33 @@ def _torque_exact_nb(
         for p in range(m):
             acc -= KP[i, p] * yd[p] + KI[i, p] * z1[p]
         rhs[i, 0] = acc
+    return K, rhs
+
+
+@_njit
+def _torque_from_terms(M, C, grad_V, v, z1, s, ke, ka, ku, KP, KI, KD, cancel):
+    """(tau, det K, y_d) and the LU factors of M, from M, C, grad V in the paper's order."""
+    m = M.shape[0] - s
+    R = _drift_columns(C, grad_V, v, s, cancel)
+    lu, piv, detM = _lu_factor(M)
+    Y = _lu_apply(lu, piv, detM, R)
+    X, Xdot_v, yd = _coupling(M, C, v, s, ka, ku)
+    K, rhs = _gain_system(Y, X, Xdot_v, yd, z1, s, ke, ka, ku, KP, KI, KD)
     sol, detK = _lu_solve(K, rhs)
     u = np.empty(m)
     for i in range(m):
         u[i] = sol[i, 0] + (grad_V[s + i] if cancel else 0.0)
+    return u, detK, yd, lu, piv, detM
+
+
+@_njit
+def _torque_exact_nb(
+    M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel
+):
+    M, C, grad_V = _paper_terms(M_upper, Cp, g_pin, spring_grad, idx)
+    u, detK, yd, _, _, _ = _torque_from_terms(
+        M, C, grad_V, v, z1, s, ke, ka, ku, KP, KI, KD, cancel
+    )
     return u, detK, yd
 
 
@@ -207,6 +286,93 @@ def _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z1, params, ga
 
 #: the compiled kernel, called with the (params, gains) of :func:`pidpbc_pin._kernels.pack`
 torque_exact_packed = _torque_exact_packed
+
+
+# ---------------------------------------------------------------------- the fused vector field
+
+
+@_njit
+def _acceleration_from_lu(lu, piv, detM, C, grad_V, v, tau, s):
+    """qdd = M^-1 (G tau - C qdot - grad V) from the LU factors of M (paper's order)."""
+    n = C.shape[0]
+    b = np.empty((n, 1))
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc -= C[i, j] * v[j]
+        acc -= grad_V[i]
+        if i >= s:
+            acc += tau[i - s]
+        b[i, 0] = acc
+    return _lu_apply(lu, piv, detM, b)[:, 0]
+
+
+@_njit
+def _model_acceleration(M_upper, Cp, g_pin, spring_grad, idx, v, tau, s):
+    """Forward dynamics of the model from crba's M, C and gravity (Pinocchio's order):
+    qdd (n,) in the paper's order, M qdd + C qdot + grad V = G tau."""
+    M, C, grad_V = _paper_terms(M_upper, Cp, g_pin, spring_grad, idx)
+    lu, piv, detM = _lu_factor(M)
+    return _acceleration_from_lu(lu, piv, detM, C, grad_V, v, tau, s)
+
+
+@_njit
+def _unpack_gains(pack, m, at):
+    """(K_P, K_I, K_D), each (m, m), stored row by row in ``pack`` from ``at`` on."""
+    out = np.empty((3, m, m))
+    for g in range(3):
+        for i in range(m):
+            for j in range(m):
+                out[g, i, j] = pack[at + (g * m + i) * m + j]
+    return out[0], out[1], out[2]
+
+
+@_njit
+def _closed_loop_field(M_upper, Cp, g_pin, x, pack):
+    """dx/dt = (qdot, qdd, y_d) of the PID-PBC closed loop on its own model, x = (q, qdot, z1).
+
+    One pass over M, C, grad V (no springs): tau and y_d as :func:`_torque_exact_nb`, then
+    qdd = M^-1 (G tau - C qdot - grad V) with the factors of M the law already made.
+    ``pack`` (:func:`pidpbc_pin._kernels.pack_field`: one argument, for a fast dispatch) is
+    ``[s, cancel, ke, ka, ku, det floor, K_P, K_I, K_D, idx, q, det K]``; the last n + 1
+    entries receive (q, det K). Returns (dx, ok), ok: det K above the floor and every entry
+    of dx finite.
+    """
+    n = M_upper.shape[0]
+    s = int(pack[0])
+    m = n - s
+    cancel = pack[1] != 0.0
+    KP, KI, KD = _unpack_gains(pack, m, 6)
+    at = 6 + 3 * m * m
+    idx = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        idx[i] = int(pack[at + i])
+    v = x[n : 2 * n]
+    z1 = x[2 * n :]
+    M, C, grad_V = _paper_terms(M_upper, Cp, g_pin, np.zeros(n), idx)
+    tau, detK, yd, lu, piv, detM = _torque_from_terms(
+        M, C, grad_V, v, z1, s, pack[2], pack[3], pack[4], KP, KI, KD, cancel
+    )
+    qdd = _acceleration_from_lu(lu, piv, detM, C, grad_V, v, tau, s)
+    out = np.empty(x.shape[0])
+    total = 0.0
+    for i in range(n):
+        out[i] = v[i]
+        out[n + i] = qdd[i]
+        pack[at + n + i] = x[i]
+        total += v[i] * v[i] + qdd[i] * qdd[i]
+    for i in range(m):
+        out[2 * n + i] = yd[i]
+        total += yd[i] * yd[i]
+    pack[at + 2 * n] = detK
+    ok = abs(detK) > pack[5] and abs(total) < np.inf
+    return out, ok
+
+
+#: M, C, g (Pinocchio's), idx, v, tau, s -> qdd (n,), the model's forward dynamics by LU
+model_acceleration = _model_acceleration
+#: the fused closed-loop vector field (see :func:`_closed_loop_field`)
+closed_loop_field = _closed_loop_field
 
 
 # ---------------------------------------------------------------------- RK4 under a held force

@@ -860,7 +860,7 @@ class PIDPBC:
     def __getstate__(self) -> dict[str, Any]:
         # the simulation caches (a closure, the last det K) are rebuilt after unpickling
         state = dict(self.__dict__)
-        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast"):
+        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast", "_field"):
             state.pop(key, None)
         return state
 
@@ -873,7 +873,7 @@ class PIDPBC:
 
         new = copy.copy(self)
         # the caches are bound to the form
-        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast"):
+        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast", "_field"):
             new.__dict__.pop(key, None)
         new.form = form
         return new
@@ -986,6 +986,78 @@ class PIDPBC:
 
         return law
 
+    def model_field(self) -> Any:
+        """The closed loop on the controller's own model as one compiled pass (cached):
+        ``field(x) -> (dx/dt, ok)`` for x = (q, qdot, z1) (2n + m,) in the paper's order,
+
+        .. math::
+
+            \\dot x = (\\dot q,\\; M^{-1}(G\\tau - C\\dot q - \\nabla V),\\; y_d),
+
+        with tau and y_d of eq. (14) [bark] and eq. (13) [yd1] from one call each of
+        ``pin.crba``, ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity``;
+        the acceleration reuses the LU factors of M the law makes for
+        :math:`M^{-1}[G \\mid r]`, so no ``pin.aba``. ``ok`` is ``False`` where det K(q_u)
+        is not above :data:`SINGULAR_GAIN_TOLERANCE` |k_e|^m or an entry is not finite
+        (the engine then redoes the evaluation on its checked path, which names the cause).
+        Unchecked: x must be a finite float64 vector of that size.
+
+        ``None`` where it does not apply: no Numba, springs or nq != nv, the static form,
+        the filtered derivative, or a subclass overriding :meth:`evaluate`.
+        """
+        field = self.__dict__.get("_field", False)
+        if field is False:
+            field = self.__dict__["_field"] = self._make_field()
+        return field
+
+    def _make_field(self) -> Any:
+        robot = self.robot
+        kernel = _kernels.closed_loop_field_compiled
+        if (
+            kernel is None
+            or _kernels.torque_exact_compiled is None
+            or robot.has_continuous_joints
+            or robot.has_springs
+            or self.form != "integrator"
+            or self.derivative != "exact"
+            or not self._plain_evaluate
+        ):
+            return None
+        g, n = self.gains, self._n
+        pack = _kernels.pack_field(
+            self._s, self.cancel_potential, g.ke, g.ka, g.ku, self._det_floor,
+            self.KP, self.KI, self.KD, robot.velocity_index,
+        )  # fmt: skip
+        at = len(pack) - n - 1
+        # where the kernel leaves (q, det K) of its last call, for stop_margin
+        last = (pack[at : at + n], pack[at + n :].reshape(()))
+        state, model, data = self.__dict__, robot.model, robot.data
+        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
+        gravity = pin.computeGeneralizedGravity
+        inv = robot.tangent_index
+        if inv is None:  # Pinocchio's order is the paper's
+            n2 = 2 * n
+
+            def field_plain(x: np.ndarray) -> tuple[np.ndarray, bool]:
+                q = x[:n]
+                Mu = crba(model, data, q)
+                C = coriolis(model, data, q, x[n:n2])
+                state["_last_det"] = last
+                return kernel(Mu, C, gravity(model, data, q), x, pack)
+
+            return field_plain
+        perm = np.concatenate([inv, n + inv])
+
+        def field(x: np.ndarray) -> tuple[np.ndarray, bool]:
+            xp = x[perm]  # (q, qdot) in Pinocchio's order
+            qp = xp[:n]
+            Mu = crba(model, data, qp)
+            C = coriolis(model, data, qp, xp[n:])
+            state["_last_det"] = last
+            return kernel(Mu, C, gravity(model, data, qp), x, pack)
+
+        return field
+
     @property
     def _plain_evaluate(self) -> bool:
         # a subclass that overrides evaluate() is reached through it
@@ -1002,7 +1074,7 @@ class PIDPBC:
         """
         last = self.__dict__.get("_last_det")
         if last is not None and type(q) is np.ndarray and bool((last[0] == q).all()):
-            return last[1]
+            return float(last[1])
         return self.det_gain(q)
 
     def state_jump(self, new: PIDPBC, xi: Any) -> np.ndarray:

@@ -37,6 +37,19 @@ def finite(a: np.ndarray) -> bool:
     return math.isfinite(a.dot(a)) or bool(np.all(np.isfinite(a)))
 
 
+def _same_model(nominal: Any, plant: Any) -> bool:
+    """The plant moves as the nominal model: the same Robot, or the same Pinocchio model
+    (inertias, joints, gravity, damping: ``pin.Model.__eq__``) in the same coordinate order."""
+    if plant is nominal:
+        return True
+    try:
+        return bool(nominal.model == plant.model) and np.array_equal(
+            nominal.velocity_index, plant.velocity_index
+        )
+    except (AttributeError, TypeError):
+        return False
+
+
 class NonFinite(Exception):
     """A non-finite torque at a controller tick (a point of the solution) stops the run."""
 
@@ -133,7 +146,25 @@ class ClosedLoop:
         self._law_of: Any = None  # the controller whose control call is cached in _law
         self._law: Any = None
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
+        self.fused = self._fused_applies()
         self._init_stop(ctrl)
+
+    def _fused_applies(self) -> bool:
+        """Whether the vector field comes from the controllers' fused ``model_field``: a
+        continuous run without auxiliary states or dissipation record, on a plain plant that
+        is the controllers' own model (that object, or one whose Pinocchio model compares
+        equal, with the same coordinate order), every controller of the schedule offering
+        one. Then the checked :meth:`rhs` takes the acceleration from
+        :meth:`Plant.model_acceleration` (the fused field's arithmetic) instead of
+        ``pin.aba``."""
+        p, opts = self.plant, self.opts
+        if self.sampled or self.n_aux or opts.record_dissipation or not p.plain:
+            return False
+        for c in opts.controllers:
+            make = getattr(c, "model_field", None)
+            if not _same_model(c.robot, p.robot) or not callable(make) or make() is None:
+                return False
+        return True
 
     # ------------------------------------------------------------------ stop condition
     def _init_stop(self, ctrl: Any) -> None:
@@ -218,6 +249,8 @@ class ClosedLoop:
         the messages are those of :meth:`rhs`.
         """
         n, n2, i_aux = self.n, 2 * self.n, self.i_aux
+        if self.fused:
+            return self._fused_rhs()
         if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
             return self.rhs
         monitor, loop, general = self.monitor, self, self.rhs
@@ -245,6 +278,27 @@ class ClosedLoop:
                 return general(t, x)  # counted there
             monitor.nfev += 1
             return out
+
+        return rhs
+
+    def _fused_rhs(self) -> Any:
+        """:meth:`continuous_rhs` from the controller's ``model_field``: one call a
+        evaluation, its result returned as it comes where it is valid."""
+        monitor, loop, general = self.monitor, self, self.rhs
+        cur: list[Any] = [None, None]  # (controller, its field)
+
+        def rhs(t: float, x: np.ndarray) -> np.ndarray:
+            c = loop.ctrl
+            if c is not cur[0]:
+                cur[0], cur[1] = c, c.model_field()
+            try:
+                out, ok = cur[1](x)
+            except (PidPbcError, np.linalg.LinAlgError):
+                return general(t, x)
+            if ok:
+                monitor.nfev += 1
+                return out
+            return general(t, x)  # names the cause, counted there
 
         return rhs
 
@@ -299,7 +353,10 @@ class ClosedLoop:
             if self.k:
                 out[self.i_xi : self.i_aux] = xidot
         out[:n] = v
-        out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
+        if self.fused:
+            out[n : 2 * n] = self.plant.model_acceleration(q, v, tau)
+        else:
+            out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
         if self.n_aux:
             out[self.i_aux : self.i_w] = c.auxiliary_rate(q, v, xi, xidot)
         if self.opts.record_dissipation:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from .. import _kernels
 from ..errors import ConfigurationError
 
 __all__ = ["Plant", "plant_options"]
@@ -223,3 +224,24 @@ class Plant:
             return np.array(pin.aba(r.model, r.data, q, v, force))
         inv, idx = self.permutation
         return pin.aba(r.model, r.data, q[inv], v[inv], force[inv])[idx]
+
+    @property
+    def plain(self) -> bool:
+        """No damping, disturbance or torque limits, and the configuration is the
+        coordinates (no springs, nq = nv): the motion is the robot's bare dynamics."""
+        return (
+            self.direct_aba and self.D is None and not self.has_disturbance and self.limits is None
+        )
+
+    def model_acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """qdd (n,) of the plain plant, solving :math:`M\\ddot q = G\\tau - C\\dot q - \\nabla V`
+        by LU of M (``pin.crba``, ``pin.computeCoriolisMatrix``,
+        ``pin.computeGeneralizedGravity``) rather than by ``pin.aba``: the arithmetic of a
+        controller's fused vector field (``model_field``), so that the engine's checked
+        evaluation gives its numbers bit for bit. ``tau`` (m,) float64. Needs Numba
+        (``_kernels.model_acceleration_compiled``)."""
+        r = self.robot
+        kernel = _kernels.model_acceleration_compiled
+        assert kernel is not None  # only used beside a compiled model_field
+        Mu, C, g, spring = r.pinocchio_terms(q, v)
+        return kernel(Mu, C, g, spring, r.velocity_index, v, tau, self.s)

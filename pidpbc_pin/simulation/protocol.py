@@ -19,8 +19,9 @@ Required members: :attr:`robot`, :attr:`q_star`, :attr:`state_size`, :meth:`init
 (:class:`SupportsStop`), set-point changes (:class:`SupportsSetpoints`), its own
 discretisation for sampled data (:class:`SupportsSampledData`), recorded signals and a
 dissipation rate (:class:`SupportsDiagnostics`), alternative forms of the same law
-(:class:`SupportsForms`) and a control call without argument checks for the hot loop
-(:class:`SupportsUncheckedControl`). :func:`check_controller` says which required member
+(:class:`SupportsForms`), a control call without argument checks for the hot loop
+(:class:`SupportsUncheckedControl`) and the whole closed loop on the controller's own model
+in one call (:class:`SupportsModelField`). :func:`check_controller` says which required member
 is missing.
 """
 
@@ -40,6 +41,7 @@ __all__ = [
     "Controller",
     "SupportsDiagnostics",
     "SupportsForms",
+    "SupportsModelField",
     "SupportsSampledData",
     "SupportsSetpoints",
     "SupportsStop",
@@ -189,6 +191,23 @@ class SupportsForms(Protocol):
     form: str
 
     def with_form(self, form: str) -> Controller: ...
+
+
+@runtime_checkable
+class SupportsModelField(Protocol):
+    """Optional: the continuous closed loop on the controller's own model in one call.
+
+    ``model_field()`` returns ``field(x) -> (dx/dt, ok)`` for the state x = (q, qdot, xi)
+    (2n + state_size,), or ``None`` where the controller has none. The engine uses it for a
+    continuous run whose plant is the controller's model without damping, disturbance or
+    torque limits (and no recorded dissipation or auxiliary states). Where ``ok`` is false
+    or the field raises a :class:`~pidpbc_pin.PidPbcError`, the engine redoes the evaluation
+    with ``control`` and :meth:`Plant.model_acceleration
+    <pidpbc_pin.simulation.plant.Plant.model_acceleration>`, which name the cause; where
+    ``ok`` is true the two must agree bit for bit.
+    """
+
+    def model_field(self) -> Any: ...
 
 
 def check_controller(ctrl: Any, what: str = "ctrl") -> None:

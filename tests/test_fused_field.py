@@ -1,0 +1,255 @@
+"""The fused closed-loop vector field (``PIDPBC.model_field``) and its acceleration.
+
+The fused field computes qdd = M^-1 (G tau - C qdot - grad V) from the M, C and grad V the
+torque law already holds, with the LU factors of M the law makes, instead of a second pass
+over the dynamics with ``pin.aba``. Checked here: that acceleration against ``pin.aba`` on
+every bundled model at seeded random states; the torque and y_d of the fused kernel against
+the torque kernel (the same bits); the engine's fast vector field against its checked one
+(the same bits) with every controller of a set-point schedule; the checked fallback where
+det K(q_u) vanishes or the controller's field raises; and the whole run against the run over
+``pin.aba``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import pickle
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import pidpbc_pin as pp
+from pidpbc_pin import _kernels, models
+from pidpbc_pin.errors import GainError
+from pidpbc_pin.simulation import closed_loop, options
+from pidpbc_pin.simulation.engine import simulate
+
+#: relative difference |qdd - qdd_aba|_inf / |qdd_aba|_inf allowed (measured: <= 1e-14)
+ACC_RTOL = 1e-12
+#: difference of two whole runs (DOP853, rtol 1e-9) that differ only in the rounding of
+#: the acceleration (measured: about 1e-14 on the 2 s runs below)
+RUN_ATOL = 1e-10
+CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
+BUNDLED = sorted(models.MODELS)
+
+pytestmark = pytest.mark.skipif(
+    _kernels.closed_loop_field_compiled is None, reason="Numba is not installed"
+)
+
+
+def _random_gains(rng, m):
+    KP = np.diag(rng.uniform(0.5, 2.0, m))
+    KI = np.diag(rng.uniform(0.5, 2.0, m))
+    KD = rng.normal(0.0, 0.2, (m, m))
+    return KP, KI, KD
+
+
+def _pin_acceleration(robot, q, v, tau, springs=True):
+    """qdd (paper's order) from pin.aba on the Pinocchio model, with or without the
+    Robot's extra springs (the generalized force in Pinocchio's order)."""
+    if springs:
+        return robot.forward_dynamics(q, v, tau)
+    force = np.zeros(robot.n)
+    force[robot.s :] = tau
+    qp = robot.configuration(q)
+    vp, fp = robot.to_tangent(v), robot.to_tangent(force)
+    return np.array(pin.aba(robot.model, robot.data, qp, vp, fp))[robot.velocity_index]
+
+
+def _relative(a, b):
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_model_acceleration_is_pin_aba(name):
+    robot = pp.load_model(name)
+    rng = np.random.default_rng(11)
+    kernel = _kernels.model_acceleration_compiled
+    worst = 0.0
+    for _ in range(50):
+        q, v = rng.uniform(-1.0, 1.0, robot.n), rng.normal(0.0, 1.0, robot.n)
+        tau = rng.normal(0.0, 3.0, robot.m)
+        Mu, C, g, spring = robot.pinocchio_terms(q, v)
+        qdd = kernel(Mu, C, g, spring, robot.velocity_index, v, tau, robot.s)
+        worst = max(worst, _relative(qdd, robot.forward_dynamics(q, v, tau)))
+    assert worst <= ACC_RTOL, (name, worst)
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_fused_kernel_gives_the_torque_law_and_the_pin_aba_acceleration(name):
+    """The fused kernel on Pinocchio's M, C, g (any bundled model, random gains): tau, y_d
+    and det K are the torque kernel's bit for bit, qdd is pin.aba's under that tau."""
+    robot = pp.load_model(name)
+    n, s, m = robot.n, robot.s, robot.m
+    rng = np.random.default_rng(12)
+    zero = np.zeros(n)
+    worst = 0.0
+    for trial in range(50):
+        cancel = trial % 2 == 0
+        ke, ka, ku = rng.uniform(0.5, 2.0), rng.uniform(0.5, 2.0), rng.uniform(-9.0, 9.0)
+        KP, KI, KD = _random_gains(rng, m)
+        params, gains = _kernels.pack(s, cancel, ke, ka, ku, KP, KI, KD)
+        pack = _kernels.pack_field(s, cancel, ke, ka, ku, 0.0, KP, KI, KD, robot.velocity_index)
+        q, v, z1 = rng.uniform(-1, 1, n), rng.normal(0, 1, n), rng.normal(0, 1, m)
+        Mu, C, g, _ = (np.array(a) for a in robot.pinocchio_terms(q, v))
+        x = np.concatenate([q, v, z1])
+        out, ok = _kernels.closed_loop_field_compiled(Mu, C, g, x, pack)
+        tau, detK, yd = _kernels.torque_exact_compiled(
+            Mu, C, g, zero, robot.velocity_index, v, z1, params, gains
+        )
+        assert ok == (abs(detK) > 0.0)
+        assert np.array_equal(out[:n], v) and np.array_equal(out[2 * n :], yd), name
+        assert pack[-1] == detK and np.array_equal(pack[-n - 1 : -1], q), name
+        qdd = _pin_acceleration(robot, q, v, tau, springs=False)
+        worst = max(worst, _relative(out[n : 2 * n], qdd))
+    assert worst <= ACC_RTOL, (name, worst)
+
+
+def _controller(name):
+    robot = pp.load_model(name)
+    if name == "cart_pendulum_incline":
+        return pp.SEC_6_2.controller()
+    return pp.PIDPBC(robot, CRANE_GAINS, np.zeros(robot.n), check_class=False)
+
+
+def _loop(ctrl, q0, setpoints=(), **changes):
+    kw = {
+        k: p.default
+        for k, p in inspect.signature(simulate).parameters.items()
+        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
+    }
+    kw.update(changes)
+    return closed_loop.ClosedLoop(options.make_options(ctrl, q0, None, 2.0, setpoints, kw))
+
+
+FUSED = [n for n in BUNDLED if _controller(n).model_field() is not None]
+
+
+def test_the_fused_field_serves_where_the_model_is_plain():
+    # springs and a continuous joint (nq != nv) keep the general path
+    assert FUSED == [
+        "cart_pendulum_incline",
+        "cart_pole",
+        "overhead_crane",
+        "spherical_pendulum_puck",
+    ]
+
+
+@pytest.mark.parametrize("name", FUSED)
+def test_fast_field_is_the_checked_one_with_every_controller_of_a_schedule(name):
+    ctrl = _controller(name)
+    n = ctrl.robot.n
+    q0 = np.full(n, 0.1)
+    loop = _loop(ctrl, q0, setpoints=[(1.0, np.zeros(n))])
+    assert loop.fused
+    fast = loop.continuous_rhs()
+    rng = np.random.default_rng(13)
+    for seg in (0, 1):
+        if seg:
+            loop.switch(1, loop.initial_state())
+        for _ in range(20):
+            x = loop.initial_state()
+            x[: 2 * n] += rng.normal(0.0, 0.1, 2 * n)
+            a, b = fast(0.0, x), loop.rhs(0.0, x)
+            assert np.array_equal(a, b), (name, seg, a - b)
+            # the checked field's acceleration is pin.aba's under the controller's torque
+            tau = loop.ctrl.torque(x[:n], x[n : 2 * n], x[2 * n :])
+            ref = _pin_acceleration(ctrl.robot, x[:n], x[n : 2 * n], tau)
+            assert _relative(b[n : 2 * n], ref) <= ACC_RTOL, name
+            # det K is left for the stop condition, as the torque law computes it
+            detK = loop.ctrl.evaluate(x[:n], x[n : 2 * n], x[2 * n :])[2]
+            assert loop.ctrl.stop_margin(x[:n], x[n : 2 * n], x[2 * n :]) == detK
+    assert loop.monitor.nfev == 80
+
+
+def _singular_state(ctrl):
+    """A state on det K(q_u) = 0 (a root in q_u of the inclined cart-pendulum's det K)."""
+    from scipy.optimize import brentq
+
+    def det(qu):
+        return ctrl.det_gain(np.array([qu, 0.0]))
+
+    grid = np.linspace(-math.pi, math.pi, 721)
+    vals = [det(qu) for qu in grid]
+    i = next(k for k in range(len(grid) - 1) if vals[k] * vals[k + 1] < 0)
+    return brentq(det, grid[i], grid[i + 1], xtol=1e-15)
+
+
+def test_a_singular_gain_is_redone_and_named_by_the_checked_field():
+    ctrl = _controller("cart_pendulum_incline")
+    loop = _loop(ctrl, np.array([0.35, -0.6]))
+    x = loop.initial_state()
+    x[0] = _singular_state(ctrl)
+    out, ok = ctrl.model_field()(x)
+    assert not ok
+    res = loop.continuous_rhs()(0.0, x)
+    assert np.all(np.isnan(res))
+    assert loop.monitor.bad_status == "singular_gain"
+    assert "K(q_u) is singular" in loop.monitor.bad_what
+    assert loop.monitor.nfev == 1  # counted once, by the checked field
+
+
+class _RaisingField(pp.PIDPBC):
+    """The paper's controller whose fused field refuses states with q_a > 0."""
+
+    def model_field(self):
+        inner = super().model_field()
+
+        def field(x):
+            if x[1] > 0.0:
+                raise GainError("this field is not defined for q_a > 0")
+            return inner(x)
+
+        return field
+
+
+def test_a_field_that_raises_is_redone_by_the_checked_field():
+    base = _controller("cart_pendulum_incline")
+    ctrl = _RaisingField(base.robot, base.gains, base.q_star)
+    loop = _loop(ctrl, np.array([0.35, -0.6]))
+    assert loop.fused
+    fast = loop.continuous_rhs()
+    x = loop.initial_state()
+    x[1] = 0.2
+    a = fast(0.0, x)
+    assert np.array_equal(a, loop.rhs(0.0, x)) and np.all(np.isfinite(a))
+    assert loop.monitor.nfev == 2  # the fallback and the direct call of the checked field
+
+
+def test_plants_that_are_not_the_model_keep_pin_aba():
+    ctrl = _controller("cart_pendulum_incline")
+    robot = ctrl.robot
+    q0 = np.array([0.35, -0.6])
+    assert _loop(ctrl, q0, plant=pp.Robot.from_urdf(robot.urdf_xml, actuated=["cart"])).fused
+    heavier = pp.load_model("cart_pendulum_incline", pendulum_mass=0.2)
+    assert not _loop(ctrl, q0, plant=heavier).fused
+    assert not _loop(ctrl, q0, disturbance=[0.1]).fused
+    assert not _loop(ctrl, q0, torque_limits=[5.0]).fused
+    assert not _loop(ctrl, q0, record_dissipation=True).fused
+    assert not _loop(ctrl.with_form("static"), q0).fused
+    assert not _loop(ctrl, q0, control_period=1e-3).fused
+
+
+@pytest.mark.parametrize("name", FUSED)
+def test_the_fused_run_is_the_pin_aba_run(name, monkeypatch):
+    ctrl = _controller(name)
+    n = ctrl.robot.n
+    q0 = np.full(n, 0.1) if name != "cart_pendulum_incline" else np.array([0.35, -0.6])
+    fused = pp.simulate(ctrl, q0, t_final=2.0, n_out=41)
+    monkeypatch.setattr(type(ctrl), "model_field", lambda self: None)
+    general = pp.simulate(ctrl, q0, t_final=2.0, n_out=41)
+    assert fused.success and general.success
+    for a, b in ((fused.q, general.q), (fused.v, general.v), (fused.z1, general.z1)):
+        assert np.abs(a - b).max() <= RUN_ATOL, (name, np.abs(a - b).max())
+
+
+def test_a_controller_pickles_after_a_fused_run():
+    ctrl = _controller("cart_pendulum_incline")
+    tr = pp.simulate(ctrl, np.array([0.35, -0.6]), t_final=0.5, n_out=2)
+    assert tr.success and "_field" in ctrl.__dict__
+    back = pickle.loads(pickle.dumps(ctrl))
+    assert "_field" not in back.__dict__ and back.model_field() is not None
+    again = pp.simulate(back, np.array([0.35, -0.6]), t_final=0.5, n_out=2)
+    assert np.array_equal(again.q, tr.q)
