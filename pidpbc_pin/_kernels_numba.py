@@ -49,15 +49,14 @@ def _njit(fn: Callable[..., Any]) -> Any:
 
 
 @_njit
-def _lu_factor(A):
-    """LU factors of A with partial pivoting: (LU, pivot rows, det A); det 0 where a pivot is
-    exactly 0 (then the factors are unusable and :func:`_lu_apply` gives NaN).
+def _lu_factor_inplace(a):
+    """LU factors of a with partial pivoting, in a: (a, pivot rows, det); det 0 where a pivot
+    is exactly 0 (then the factors are unusable and :func:`_lu_apply_inplace` gives NaN).
 
     For the tiny systems of the torque law, where LAPACK's call overhead dominates. The
     arithmetic is that of Gaussian elimination on [A | B], step by step.
     """
-    n = A.shape[0]
-    a = A.copy()
+    n = a.shape[0]
     piv = np.empty(n, dtype=np.int64)
     det = 1.0
     for c in range(n):
@@ -86,13 +85,19 @@ def _lu_factor(A):
 
 
 @_njit
-def _lu_apply(a, piv, det, B):
-    """X = A^-1 B from the factors of :func:`_lu_factor` (NaN where det A = 0)."""
+def _lu_factor(A):
+    """:func:`_lu_factor_inplace` on a copy of A."""
+    return _lu_factor_inplace(A.copy())
+
+
+@_njit
+def _lu_apply_inplace(a, piv, det, x):
+    """x <- A^-1 x from the factors of :func:`_lu_factor_inplace` (NaN where det A = 0)."""
     n = a.shape[0]
-    k = B.shape[1]
-    x = B.copy()
+    k = x.shape[1]
     if det == 0.0:
-        return x * np.nan
+        x[:, :] = np.nan
+        return x
     for c in range(n):
         p = piv[c]
         if p != c:
@@ -113,10 +118,10 @@ def _lu_apply(a, piv, det, B):
 
 
 @_njit
-def _lu_solve(A, B):
-    """Solve A X = B by Gaussian elimination with partial pivoting; returns (X, det A)."""
-    a, piv, det = _lu_factor(A)
-    return _lu_apply(a, piv, det, B), det
+def _lu_solve_inplace(A, B):
+    """A^-1 B and det A, overwriting both A and B (scratch arrays of the caller)."""
+    a, piv, det = _lu_factor_inplace(A)
+    return _lu_apply_inplace(a, piv, det, B), det
 
 
 # ---------------------------------------------------------------------- the torque law
@@ -172,7 +177,7 @@ def _coupling(M, C, v, s, ka, ku):
         eye[i, i] = 1.0
         for j in range(m):
             m_aa[i, j] = M[s + i, s + j]
-    Ai, _ = _lu_solve(m_aa, eye)
+    Ai, _ = _lu_solve_inplace(m_aa, eye)
     X = np.zeros((m, s))
     for i in range(m):
         for j in range(s):
@@ -240,10 +245,10 @@ def _torque_from_terms(M, C, grad_V, v, z1, s, ke, ka, ku, KP, KI, KD, cancel):
     m = M.shape[0] - s
     R = _drift_columns(C, grad_V, v, s, cancel)
     lu, piv, detM = _lu_factor(M)
-    Y = _lu_apply(lu, piv, detM, R)
+    Y = _lu_apply_inplace(lu, piv, detM, R)
     X, Xdot_v, yd = _coupling(M, C, v, s, ka, ku)
     K, rhs = _gain_system(Y, X, Xdot_v, yd, z1, s, ke, ka, ku, KP, KI, KD)
-    sol, detK = _lu_solve(K, rhs)
+    sol, detK = _lu_solve_inplace(K, rhs)
     u = np.empty(m)
     for i in range(m):
         u[i] = sol[i, 0] + (grad_V[s + i] if cancel else 0.0)
@@ -304,7 +309,7 @@ def _acceleration_from_lu(lu, piv, detM, C, grad_V, v, tau, s):
         if i >= s:
             acc += tau[i - s]
         b[i, 0] = acc
-    return _lu_apply(lu, piv, detM, b)[:, 0]
+    return _lu_apply_inplace(lu, piv, detM, b)[:, 0]
 
 
 @_njit
