@@ -30,11 +30,12 @@ __all__ = [
 _warned = False
 
 
-def _njit(fn: Callable[..., Any]) -> Any:
-    """``numba.njit(cache=True)``, or without the cache where Numba has nowhere to write it."""
+def _compile(fn: Callable[..., Any], **options: Any) -> Any:
+    """``numba.njit(cache=True, **options)``, or without the cache where Numba has nowhere to
+    write it."""
     global _warned
     try:
-        return numba.njit(cache=True)(fn)
+        return numba.njit(cache=True, **options)(fn)
     except RuntimeError as exc:  # "cannot cache function ...: no locator available"
         if not _warned:
             _warned = True
@@ -43,9 +44,24 @@ def _njit(fn: Callable[..., Any]) -> Any:
                 "process (a few seconds). Set NUMBA_CACHE_DIR to a writable directory to keep "
                 "the compiled code.",
                 RuntimeWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
-        return numba.njit(fn)
+        return numba.njit(**options)(fn)
+
+
+def _njit(fn: Callable[..., Any]) -> Any:
+    """A compiled function (an entry point, or called from other compiled code)."""
+    return _compile(fn)
+
+
+def _inline(fn: Callable[..., Any]) -> Any:
+    """A step of a kernel, compiled into its callers (Numba's IR inlining): splitting the
+    kernel into such steps costs no call and no hand-over of arrays (measured at 2 DOF: the
+    split torque kernel took 0.6 us more than the single function it replaced without it,
+    the same time with it). The LU routines, called from several steps, stay ordinary
+    compiled functions: inlining them too saves 0.2-0.3 us a call but triples the first
+    compile (measured: about 50 s instead of 15 s)."""
+    return _compile(fn, inline="always")
 
 
 @_njit
@@ -129,7 +145,7 @@ def _lu_solve_inplace(A, B):
 # these sizes. The steps below are those of pidpbc_pin._kernels.torque_exact_numpy.
 
 
-@_njit
+@_inline
 def _paper_terms(M_upper, Cp, g_pin, spring_grad, idx):
     """M (symmetrised from crba's upper triangle), C and grad V in the paper's order."""
     n = M_upper.shape[0]
@@ -146,7 +162,7 @@ def _paper_terms(M_upper, Cp, g_pin, spring_grad, idx):
     return M, C, grad_V
 
 
-@_njit
+@_inline
 def _drift_columns(C, grad_V, v, s, cancel):
     """[G | r], r = -C qdot - (grad_u V, 0) (or -C qdot - grad V without cancellation)."""
     n = C.shape[0]
@@ -164,7 +180,7 @@ def _drift_columns(C, grad_V, v, s, cancel):
     return R
 
 
-@_njit
+@_inline
 def _coupling(M, C, v, s, ka, ku):
     """X = m_aa^-1 m_au, Xdot qdot_u with Xdot = m_aa^-1 (mdot_au - mdot_aa X), Mdot = C +
     C^T, and y_d = (ka - ku) X qdot_u + ka qdot_a (eq. (13) [yd1])."""
@@ -208,7 +224,7 @@ def _coupling(M, C, v, s, ka, ku):
     return X, Xdot_v, yd
 
 
-@_njit
+@_inline
 def _gain_system(Y, X, Xdot_v, yd, z1, s, ke, ka, ku, KP, KI, KD):
     """K = ke I + K_D Gamma Y_G and the right side -K_P y_d - K_I z1 - S of K u = ...,
     S = K_D (Gamma qdd_0 + (ka - ku) Xdot qdot_u), from [Y_G | qdd_0] = M^-1 [G | r]."""
@@ -239,7 +255,7 @@ def _gain_system(Y, X, Xdot_v, yd, z1, s, ke, ka, ku, KP, KI, KD):
     return K, rhs
 
 
-@_njit
+@_inline
 def _torque_from_terms(M, C, grad_V, v, z1, s, ke, ka, ku, KP, KI, KD, cancel):
     """(tau, det K, y_d) and the LU factors of M, from M, C, grad V in the paper's order."""
     m = M.shape[0] - s
@@ -255,7 +271,7 @@ def _torque_from_terms(M, C, grad_V, v, z1, s, ke, ka, ku, KP, KI, KD, cancel):
     return u, detK, yd, lu, piv, detM
 
 
-@_njit
+@_inline
 def _torque_exact_nb(
     M_upper, Cp, g_pin, spring_grad, idx, v, z1, s, ke, ka, ku, KP, KI, KD, cancel
 ):
@@ -296,7 +312,7 @@ torque_exact_packed = _torque_exact_packed
 # ---------------------------------------------------------------------- the fused vector field
 
 
-@_njit
+@_inline
 def _acceleration_from_lu(lu, piv, detM, C, grad_V, v, tau, s):
     """qdd = M^-1 (G tau - C qdot - grad V) from the LU factors of M (paper's order)."""
     n = C.shape[0]
@@ -321,7 +337,7 @@ def _model_acceleration(M_upper, Cp, g_pin, spring_grad, idx, v, tau, s):
     return _acceleration_from_lu(lu, piv, detM, C, grad_V, v, tau, s)
 
 
-@_njit
+@_inline
 def _unpack_gains(pack, m, at):
     """(K_P, K_I, K_D), each (m, m), stored row by row in ``pack`` from ``at`` on."""
     out = np.empty((3, m, m))
