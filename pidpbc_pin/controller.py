@@ -1000,7 +1000,8 @@ class PIDPBC:
         :math:`M^{-1}[G \\mid r]`, so no ``pin.aba``. ``ok`` is ``False`` where det K(q_u)
         is not above :data:`SINGULAR_GAIN_TOLERANCE` |k_e|^m or an entry is not finite
         (the engine then redoes the evaluation on its checked path, which names the cause).
-        Unchecked: x must be a finite float64 vector of that size.
+        Unchecked: x must be a float64 vector of that size (a non-finite one gives ``ok``
+        false). Like the robot's Pinocchio data, the field serves one thread at a time.
 
         ``None`` where it does not apply: no Numba, springs or nq != nv, the static form,
         the filtered derivative, or a subclass overriding :meth:`evaluate`.

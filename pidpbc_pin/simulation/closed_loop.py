@@ -282,7 +282,7 @@ class ClosedLoop:
         return rhs
 
     def _fused_rhs(self) -> Any:
-        """:meth:`continuous_rhs` from the controller's ``model_field``: one call a
+        """:meth:`continuous_rhs` from the controller's ``model_field``: one call an
         evaluation, its result returned as it comes where it is valid."""
         monitor, loop, general = self.monitor, self, self.rhs
         cur: list[Any] = [None, None]  # (controller, its field)
