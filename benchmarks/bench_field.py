@@ -14,6 +14,10 @@ of ``timeit`` in this one run:
   kept in Pinocchio's order, so no permutation);
 - **Pinocchio**: the three calls alone (the floor of the fused field), and with ``pin.aba``.
 
+Timed in CPU time (``time.process_time``): every call is single-threaded, and CPU time does
+not count the time other processes take the core, which on a shared machine distorts
+wall-clock ratios.
+
 Printed: each cost [us] and the ratios fused / bare, fused / Pinocchio (3 calls), unfused /
 bare. The two engine fields give the same numbers to rounding (tests/test_fused_field.py).
 
@@ -27,6 +31,7 @@ from __future__ import annotations
 import argparse
 import inspect
 import math
+import time
 import timeit
 from collections.abc import Callable, Sequence
 
@@ -118,9 +123,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     best = dict.fromkeys(calls, math.inf)
     for _ in range(args.repeats):
         for key, fn in calls.items():
-            best[key] = min(best[key], timeit.timeit(fn, number=args.number) / args.number)
+            dt = timeit.timeit(fn, number=args.number, timer=time.process_time)
+            best[key] = min(best[key], dt / args.number)
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
-    print("one evaluation of the closed-loop vector field [us]:")
+    print("one evaluation of the closed-loop vector field [us of CPU time]:")
     print("   " + "   ".join(f"{k} {v * 1e6:.2f}" for k, v in best.items()))
     print(
         f"   fused / bare = {best['fused'] / best['bare']:.2f}   "
