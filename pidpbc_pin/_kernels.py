@@ -22,6 +22,14 @@ of a 2-DOF robot, so the same algorithm is compiled with Numba (a dependency) in
 serves, with a warning). The NumPy functions
 :func:`gain_numpy` and :func:`drift_numpy` also serve ``PIDPBC.nonlinear_gain`` and
 ``PIDPBC.derivative_drift``; both paths are tested to agree.
+
+The compiled module also holds the fused closed-loop vector field of ``PIDPBC.model_field``
+(``closed_loop_field_compiled``): the same law, then the acceleration
+:math:`\\ddot q = M^{-1}(G\\tau - C\\dot q - \\nabla V)` from the LU factors of M that
+:math:`[Y \\mid \\ddot q_0] = M^{-1}[G \\mid r]` made, so that one evaluation of the
+closed loop needs crba, the Coriolis matrix and gravity once each and no ``pin.aba``; and
+that acceleration alone (``model_acceleration_compiled``), with which the engine's checked
+evaluation reproduces the fused one bit for bit.
 """
 
 from __future__ import annotations

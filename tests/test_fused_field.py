@@ -26,10 +26,10 @@ from pidpbc_pin.errors import GainError
 from pidpbc_pin.simulation import closed_loop, options
 from pidpbc_pin.simulation.engine import simulate
 
-#: relative difference |qdd - qdd_aba|_inf / |qdd_aba|_inf allowed (measured: <= 1e-14)
+#: relative difference |qdd - qdd_aba|_inf / |qdd_aba|_inf allowed (measured: <= 9e-15)
 ACC_RTOL = 1e-12
 #: difference of two whole runs (DOP853, rtol 1e-9) that differ only in the rounding of
-#: the acceleration (measured: about 1e-14 on the 2 s runs below)
+#: the acceleration (measured: 6e-15 to 5e-13 on the 2 s runs below, with the same nfev)
 RUN_ATOL = 1e-10
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 BUNDLED = sorted(models.MODELS)
