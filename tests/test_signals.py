@@ -284,7 +284,10 @@ def test_a_controller_with_diagnostics_only_gets_the_same_signals():
     ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
     a = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, n_out=21)
     b = pp.simulate(_Delegate(ctrl), pp.SEC_6_2.q0, t_final=1.0, n_out=21)
-    np.testing.assert_array_equal(a.q, b.q)
+    # the same motion: PIDPBC's fused field takes qdd from the LU factors of M, the
+    # delegate's loop from pin.aba (the two agree to rounding, ~1e-15 a step)
+    assert a.nfev == b.nfev
+    assert np.abs(a.q - b.q).max() <= 1e-12 * np.abs(b.q).max()
     for key in ("tau", "qdd", "u", "z1", "y_d", "K", "det_K", "H_d", "U"):
         x, y = getattr(a, key), getattr(b, key)
         assert np.abs(x - y).max() <= TOL_SIGNAL * np.abs(y).max(), key
