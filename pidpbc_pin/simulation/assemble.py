@@ -25,16 +25,10 @@ class _Signals:
     """
 
     def __init__(self, loop: ClosedLoop) -> None:
-        r, n = loop.records, loop.n
-        N = len(r.t)
-        self.loop, self.N = loop, N
-        self.t = np.array(r.t, dtype=float)
-        X = np.array(r.x).reshape(N, 2 * n)
-        self.q, self.v = X[:, :n].copy(), X[:, n:].copy()
-        self.xi = np.array(r.xi, dtype=float).reshape(N, loop.k)
-        self.seg = np.array(r.seg, dtype=int)
-        self.aux = np.array(r.aux, dtype=float).reshape(N, loop.n_aux) if loop.n_aux else None
-        self.held = np.array(r.tau, dtype=float).reshape(N, loop.m) if loop.sampled else None
+        rec = loop.recorded()
+        self.loop, self.N = loop, rec["t"].shape[0]
+        self.t, self.q, self.v, self.xi = rec["t"], rec["q"], rec["v"], rec["xi"]
+        self.seg, self.aux, self.held, self.w = rec["seg"], rec["aux"], rec["tau"], rec["w"]
         self._cmd: np.ndarray | None = None
         self._batches: list[tuple[np.ndarray, Any]] | None = None
         self._values: dict[str, Any] = {}
@@ -204,8 +198,9 @@ def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajec
     """The :class:`Trajectory` of a finished run."""
     o = loop.opts
     sig = _Signals(loop)
-    N, n = sig.N, loop.n
-    q_star = np.array([o.controllers[i].q_star for i in sig.seg], dtype=float).reshape(N, n)
+    n = loop.n
+    set_points = np.array([c.q_star for c in o.controllers], dtype=float).reshape(-1, n)
+    q_star = set_points[sig.seg]  # the set point of each sample's segment (N, n)
     ctrl = o.ctrl
     limited = loop.plant.limits is not None
     deferred: dict[str, Any] = {name: None for name in LAZY}  # evaluated on first access
@@ -215,7 +210,7 @@ def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajec
         v=sig.v,
         q_star=q_star,
         **deferred,
-        dissipation=np.array(loop.records.w, dtype=float) if o.record_dissipation else None,
+        dissipation=sig.w,
         status=status,
         message=message,
         coordinate_names=tuple(ctrl.robot.coordinate_names),

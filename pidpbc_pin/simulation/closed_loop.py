@@ -19,7 +19,7 @@ static form, so that the recorded H_d needs no quadrature per sample) and
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -92,17 +92,82 @@ class Stop:
     x_ok: np.ndarray | None = None
 
 
-@dataclass
 class Records:
-    """Samples kept during the run: time, (q, v), xi, held torque (sampled data), segment."""
+    """Samples kept during the run, in arrays filled row by row (grown by doubling).
 
-    t: list[float] = field(default_factory=list)
-    x: list[np.ndarray] = field(default_factory=list)
-    xi: list[np.ndarray] = field(default_factory=list)
-    tau: list[np.ndarray] = field(default_factory=list)
-    seg: list[int] = field(default_factory=list)
-    w: list[float] = field(default_factory=list)
-    aux: list[np.ndarray] = field(default_factory=list)
+    Row j holds the time ``t[j]`` [s], the state ``x[j]`` in the layout of
+    :class:`ClosedLoop` (dim entries: q, v, xi of the continuous loop, aux, w), the segment
+    ``seg[j]`` and, with sampled data, the held controller state ``xi[j]`` (k) and torque
+    ``tau[j]`` (m). The arrays are made at the first sample, with the loop's layout then (an
+    engine may change it after building the loop); :meth:`reserve` gives the integrator rows
+    to write samples into directly, :meth:`commit` keeps those it wrote.
+    """
+
+    def __init__(self) -> None:
+        self.size = 0
+        self.sampled = False
+        self._t = np.empty(0)
+        self._seg = np.empty(0, dtype=np.intp)
+        self._x = np.empty((0, 0))
+        self._xi = np.empty((0, 0))
+        self._tau = np.empty((0, 0))
+
+    def start(self, dim: int, k: int, m: int, sampled: bool, capacity: int) -> None:
+        """Empty arrays for ``capacity`` rows of a ``dim``-state (xi and tau when sampled)."""
+        cap = max(int(capacity), 4)
+        self.size, self.sampled = 0, sampled
+        self._t = np.empty(cap)
+        self._seg = np.empty(cap, dtype=np.intp)
+        self._x = np.empty((cap, dim))
+        self._xi = np.empty((cap, k if sampled else 0))
+        self._tau = np.empty((cap, m if sampled else 0))
+
+    def _grow(self, rows: int) -> None:
+        need = self.size + rows
+        cap = self._t.shape[0]
+        if need <= cap:
+            return
+        cap = max(need, 2 * cap)
+        for name in ("_t", "_seg", "_x", "_xi", "_tau"):
+            old = getattr(self, name)
+            new = np.empty((cap,) + old.shape[1:], dtype=old.dtype)
+            new[: self.size] = old[: self.size]
+            setattr(self, name, new)
+
+    def append(self, t: float, x: np.ndarray, seg: int, xi: Any = None, tau: Any = None) -> None:
+        """One sample: time, state (its first dim entries), segment, held xi and tau."""
+        self._grow(1)
+        j = self.size
+        self._t[j] = t
+        self._x[j] = x[: self._x.shape[1]]
+        self._seg[j] = seg
+        if self.sampled:
+            self._xi[j] = xi
+            self._tau[j] = tau
+        self.size = j + 1
+
+    def reserve(self, rows: int) -> np.ndarray:
+        """The next ``rows`` state rows (a view, (rows, dim)) for the integrator to fill."""
+        self._grow(rows)
+        return self._x[self.size : self.size + rows]
+
+    def commit(self, ts: np.ndarray, seg: int) -> None:
+        """Keep the first ``len(ts)`` rows of :meth:`reserve` (filled), sampled at ``ts``."""
+        j, k = self.size, len(ts)
+        self._t[j : j + k] = ts
+        self._seg[j : j + k] = seg
+        self.size = j + k
+
+    @property
+    def t(self) -> list[float]:
+        """The sample times so far [s] (a list, a copy)."""
+        return self._t[: self.size].tolist()
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(t (N,), x (N, dim), seg (N,), held xi (N, k), held tau (N, m)): views of the
+        filled rows (xi and tau with 0 columns for the continuous loop)."""
+        N = self.size
+        return self._t[:N], self._x[:N], self._seg[:N], self._xi[:N], self._tau[:N]
 
 
 class ClosedLoop:
@@ -310,25 +375,41 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ records
     def record(self, t: float, x: np.ndarray) -> None:
+        """Keep the sample (t, x): the state, the segment and (sampled data) the held xi, tau."""
         r = self.records
-        r.t.append(t)
-        r.x.append(x[: 2 * self.n].copy())
-        r.xi.append(np.array(self.xi_of(x), dtype=float))
-        if self.sampled:
-            r.tau.append(self.held_tau)
-        r.seg.append(self.seg)
-        if self.n_aux:
-            r.aux.append(x[self.i_aux : self.i_w].copy())
-        r.w.append(float(x[self.i_w]) if self.opts.record_dissipation else 0.0)
+        if r.size == 0:
+            self._start_records()
+        r.append(t, x, self.seg, self.held_xi, self.held_tau)
 
-    def record_block(self, ts: np.ndarray, X: np.ndarray) -> None:
-        """:meth:`record` of k samples at once of the continuous loop: times (k,), states
-        (k, dim) (rows kept as views of X, which belongs to the records from now on)."""
-        r, n2, k = self.records, 2 * self.n, len(ts)
-        r.t.extend(ts.tolist())
-        r.x.extend(X[:, :n2])
-        r.xi.extend(X[:, self.i_xi : self.i_aux])
-        r.seg.extend([self.seg] * k)
-        if self.n_aux:
-            r.aux.extend(X[:, self.i_aux : self.i_w])
-        r.w.extend(X[:, self.i_w].tolist() if self.opts.record_dissipation else [0.0] * k)
+    def _start_records(self, rows: int = 0) -> None:
+        o = self.opts
+        capacity = o.grid.size + 2 * len(o.controllers) + 2 + rows
+        self.records.start(self.dim, self.k, self.m, self.sampled, capacity)
+
+    def record_rows(self, rows: int) -> np.ndarray:
+        """The next ``rows`` rows of the records, (rows, dim), for the continuous loop's
+        integrator to write its samples into; :meth:`commit_rows` keeps those written."""
+        if self.records.size == 0:
+            self._start_records(rows)
+        return self.records.reserve(rows)
+
+    def commit_rows(self, ts: np.ndarray) -> None:
+        """Keep the first ``len(ts)`` rows of :meth:`record_rows`, the states at ``ts``."""
+        self.records.commit(ts, self.seg)
+
+    def recorded(self) -> dict[str, Any]:
+        """The records as arrays: t (N,), q, v (N, n), xi (N, k), seg (N,), aux (N, n_aux)
+        or ``None``, w (N,) or ``None``, held tau (N, m) or ``None``; contiguous copies."""
+        t, X, seg, xi_held, tau = self.records.arrays()
+        n = self.n
+        xi = xi_held if self.sampled else X[:, self.i_xi : self.i_aux]
+        return {
+            "t": t.copy(),
+            "q": X[:, :n].copy(),
+            "v": X[:, n : 2 * n].copy(),
+            "xi": xi.copy(),
+            "seg": seg.copy(),
+            "aux": X[:, self.i_aux : self.i_w].copy() if self.n_aux else None,
+            "w": X[:, self.i_w].copy() if self.opts.record_dissipation else None,
+            "tau": tau.copy() if self.sampled else None,
+        }

@@ -65,95 +65,114 @@ def _failed(solver: Any, msg: Any, monitor: Monitor) -> Stop:
     return Stop("integration_failed", solver.t, y, str(msg))
 
 
+def _samples_at_stop(
+    sol: Any, t_out: np.ndarray, k: int, t_stop: float, out: np.ndarray
+) -> int:
+    """The samples of the stopping step up to ``t_stop`` from its interpolant ``sol``
+    (one call for every sample, element-wise the same numbers as one call a sample)."""
+    k_end = int(np.searchsorted(t_out, t_stop, side="right"))
+    if k_end > k:
+        out[k:k_end] = np.asarray(sol(t_out[k:k_end]), dtype=float).T
+    return k_end
+
+
+def _step_stop(
+    solver: Any, events: Sequence[Callable[[float, np.ndarray], float]], g_old: list[float]
+) -> tuple[list[float], float | None, int, Any]:
+    """The events at the end of the accepted step: (their values, the first root of a sign
+    change (+ to -) in the step or ``None``, which event, the step's interpolant or None)."""
+    t_old, t_new, y_new = solver.t_old, solver.t, solver.y
+    sol = None
+    g_new = [ev(t_new, y_new) for ev in events]
+    t_stop, which = None, -1
+    for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
+        if ga > 0 and gb <= 0:
+            sol = solver.dense_output() if sol is None else sol
+            root = _event_root(events[i], sol, t_old, t_new, gb)
+            if t_stop is None or root < t_stop:
+                t_stop, which = root, i
+    return g_new, t_stop, which, sol
+
+
 def integrate(
     fun: Callable[[float, np.ndarray], np.ndarray],
     t0: float,
     x0: np.ndarray,
     t1: float,
     t_out: np.ndarray,
+    out: np.ndarray,
     events: Sequence[Callable[[float, np.ndarray], float]],
     opts: dict[str, Any],
     first_step: float | None,
     progress: Callable[[float], None] | None,
-    emit: Callable[[np.ndarray, np.ndarray], None],
     monitor: Monitor,
-) -> tuple[Stop | None, float, np.ndarray, float | None]:
+) -> tuple[Stop | None, float, np.ndarray, float | None, int]:
     """Integrate x' = fun(t, x) from t0 to t1 with a scipy OdeSolver, sampling at t_out.
 
-    ``t_out`` lies strictly inside (t0, t1); the samples of each accepted step are passed
-    to ``emit(ts, X)`` (times (k,), states (k, dim)) as soon as the step is accepted.
-    Event functions are positive inside the admissible region; a sign change (+ to -)
-    between two accepted steps is located by Brent's method on the solver's dense output,
-    as ``solve_ivp`` does, and stops the run.
+    ``t_out`` (increasing) lies strictly inside (t0, t1); the state at ``t_out[j]`` is
+    written to ``out[j]`` (``out`` has ``len(t_out)`` rows of x0's size) from the dense
+    output of the accepted step covering it, built only for the steps that hold a sample
+    (or a stop). Event functions are positive inside the admissible region; a sign change
+    (+ to -) between two accepted steps is located by Brent's method on the solver's dense
+    output, as ``solve_ivp`` does, and stops the run.
 
-    Returns (stop or None, t reached, x reached, last step size).
+    Returns (stop or None, t reached, x reached, last step size, samples written): the rows
+    ``out[:samples written]`` are filled.
     """
     if t1 <= t0:
-        return None, t0, x0, first_step
+        return None, t0, x0, first_step, 0
     fs = None if first_step is None else min(first_step, t1 - t0)
     kw = {"rtol": opts["rtol"], "atol": opts["atol"]}
     if opts["method"] != "LSODA":
         kw["max_step"] = opts["max_step"]
     if not np.all(np.isfinite(fun(t0, x0))):
         # non-finite at a point of the solution itself: nothing to retry
-        return (
-            Stop(monitor.bad_status, t0, np.array(x0, dtype=float), monitor.bad_what),
-            t0,
-            x0,
-            None,
-        )
+        x_bad = np.array(x0, dtype=float)
+        return Stop(monitor.bad_status, t0, x_bad, monitor.bad_what), t0, x0, None, 0
     solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
+    # the samples of a step straight into their rows (LeanDOP853), else from its interpolant
+    fill = getattr(solver, "sample_into", None) or (
+        lambda ts, k, t_hi, rows: _samples_at_stop(solver.dense_output(), ts, k, t_hi, rows)
+    )
     g_old = [ev(t0, x0) for ev in events]
-    k_out = 0
+    k_out, n_out = 0, t_out.shape[0]
+    t_next = float(t_out[0]) if n_out else math.inf  # the next sample time
+    budget = opts["budget"]
     while True:
-        if opts["budget"][0] <= 0:
+        if budget[0] <= 0:
             y = solver.y.copy()
             detail = (
                 f"the step budget max_steps = {opts['max_steps']} is exhausted (the closed loop "
                 "needs ever smaller steps: very fast or nearly singular motion)"
             )
-            return Stop("integration_failed", solver.t, y, detail), solver.t, y, None
-        opts["budget"][0] -= 1
+            return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
+        budget[0] -= 1
         msg = solver.step()
         if solver.status == "failed":
             stop = _failed(solver, msg, monitor)
-            return stop, solver.t, stop.x_ok if stop.x_ok is not None else stop.x, None
-        t_old, t_new = solver.t_old, solver.t
-        y_new = solver.y
+            x_ok = stop.x_ok if stop.x_ok is not None else stop.x
+            return stop, solver.t, x_ok, None, k_out
+        t_old, t_new, y_new = solver.t_old, solver.t, solver.y
         if not math.isfinite(y_new.dot(y_new)) and not np.all(np.isfinite(y_new)):
             stop = Stop(
                 "nan", t_new, np.array(y_new, dtype=float), "the integrated state", t_old, None
             )
-            return stop, t_old, y_new, None
-        # the dense output costs 3 more evaluations (DOP853): built only when needed
-        sol = None
-        g_new = [ev(t_new, y_new) for ev in events]
-        t_stop, which = None, -1
-        for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
-            if ga > 0 and gb <= 0:
-                sol = solver.dense_output() if sol is None else sol
-                root = _event_root(events[i], sol, t_old, t_new, gb)
-                if t_stop is None or root < t_stop:
-                    t_stop, which = root, i
-        t_hi = t_new if t_stop is None else t_stop
-        if k_out < t_out.size and t_out[k_out] <= t_hi:
-            # every sample of the step from one call of the dense output (element-wise the
-            # same numbers as one call a sample)
-            k_end = int(np.searchsorted(t_out, t_hi, side="right"))
-            sol = solver.dense_output() if sol is None else sol
-            ts = t_out[k_out:k_end]
-            emit(ts, np.asarray(sol(ts), dtype=float).T)
-            k_out = k_end
+            return stop, t_old, y_new, None, k_out
+        g_new, t_stop, which, sol = _step_stop(solver, events, g_old)
         if t_stop is not None:
-            assert sol is not None
+            k_out = _samples_at_stop(sol, t_out, k_out, t_stop, out)
             x_stop = np.asarray(sol(t_stop), dtype=float)
-            return Stop(_EVENT_STATUS[which], t_stop, x_stop, ""), t_stop, x_stop, None
+            return Stop(_EVENT_STATUS[which], t_stop, x_stop, ""), t_stop, x_stop, None, k_out
+        if t_next <= t_new:
+            # the dense output costs 3 more evaluations (DOP853): only for steps with samples
+            k_out = fill(t_out, k_out, t_new, out)
+            t_next = float(t_out[k_out]) if k_out < n_out else math.inf
         g_old = g_new
         if progress is not None:
             progress(t_new)
         if solver.status == "finished":
             step = getattr(solver, "h_abs", None)
-            return None, t_new, y_new.copy(), step
+            return None, t_new, y_new.copy(), step, k_out
 
 
 def solver_options(loop: ClosedLoop) -> dict[str, Any]:
@@ -188,9 +207,11 @@ def run_continuous(
             loop.switch(seg, x)  # the left limit at ta ended the previous segment
         inner = grid[(grid > ta) & (grid < tb)]
         loop.record(ta, x)
-        stop, _, x, step = integrate(
-            rhs, ta, x, tb, inner, events, opts, step, report, loop.record_block, loop.monitor
+        rows = loop.record_rows(inner.size)  # the samples go straight into the records
+        stop, _, x, step, k = integrate(
+            rhs, ta, x, tb, inner, rows, events, opts, step, report, loop.monitor
         )
+        loop.commit_rows(inner[:k])
         if stop is not None:
             break
         loop.record(tb, x)

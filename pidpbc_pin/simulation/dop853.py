@@ -110,6 +110,35 @@ def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
     return out
 
 
+@_njit
+def _dense_fill(F, DK, h, y_old, y, f_old, f, t_old, t_out, k, t_hi, out):  # pragma: no cover
+    """The coefficients F of the step's interpolant (as :func:`_dense_coefficients`) and its
+    values (as :func:`_dense_values`) at t_out[k], t_out[k + 1], ... up to t_hi, written to
+    the rows out[k], out[k + 1], ...; returns the index after the last row written."""
+    n = y.shape[0]
+    for i in range(n):
+        dy = y[i] - y_old[i]
+        F[0, i] = dy
+        F[1, i] = h * f_old[i] - dy
+        F[2, i] = 2 * dy - h * (f[i] + f_old[i])
+        for r in range(DK.shape[0]):
+            F[3 + r, i] = h * DK[r, i]
+    p = F.shape[0]
+    while k < t_out.shape[0] and t_out[k] <= t_hi:
+        x = (t_out[k] - t_old) / h  # h = t - t_old, scipy's DenseOutput.h
+        for i in range(n):
+            acc = 0.0
+            for r in range(p):
+                acc += F[p - 1 - r, i]
+                if r % 2 == 0:
+                    acc *= x
+                else:
+                    acc *= 1 - x
+            out[k, i] = acc + y_old[i]
+        k += 1
+    return k
+
+
 class LeanDop853DenseOutput(Dop853DenseOutput):
     """scipy's DOP853 interpolant over one step, evaluated by one compiled call.
 
@@ -236,11 +265,41 @@ class LeanDOP853(DOP853):
     def _dense_output_impl(self) -> Dop853DenseOutput:
         if not self._lean:
             return super()._dense_output_impl()
+        F = np.empty((self.D.shape[0] + 3, self.n))
+        DK = self._extra_stages()
+        _dense_coefficients(F, DK, self.h_previous, self.y_old, self.y, self.K_extended[0], self.f)
+        return LeanDop853DenseOutput(self.t_old, self.t, self.y_old, F)
+
+    def _extra_stages(self) -> np.ndarray:
+        """The three extra stages of the dense output into ``K_extended``; returns D @ K."""
         K, h, t_old, y_old, kt = self.K_extended, self.h_previous, self.t_old, self.y_old, self._kt
         for s, (a, c) in enumerate(self._extra, start=self.n_stages + 1):
             dy = kt[s].dot(a)
             _add_scaled(dy, h, y_old)
             K[s] = self._eval(t_old + c * h, dy)
+        return self.D.dot(K)
+
+    def sample_into(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
+        """The dense output of the last step written into rows: ``out[j] = y(t_out[j])`` for
+        j = k, k+1, ... while ``t_out[j] <= t_hi`` (t_out increasing, inside the step);
+        returns the j after the last one written.
+
+        The values and the evaluations (three) are those of ``dense_output()(t_out[j])``
+        bit for bit, without the interpolant object: one compiled call makes its
+        coefficients and every value of the step.
+        """
+        if not self._lean or self.t == self.t_old:
+            j = k
+            while j < t_out.shape[0] and t_out[j] <= t_hi:
+                j += 1
+            if j > k:
+                out[k:j] = np.asarray(self.dense_output()(t_out[k:j]), dtype=float).T
+            return j
         F = np.empty((self.D.shape[0] + 3, self.n))
-        _dense_coefficients(F, self.D.dot(K), h, y_old, self.y, K[0], self.f)
-        return LeanDop853DenseOutput(t_old, self.t, y_old, F)
+        DK = self._extra_stages()
+        return int(
+            _dense_fill(
+                F, DK, self.h_previous, self.y_old, self.y, self.K_extended[0], self.f,
+                float(self.t_old), t_out, k, t_hi, out,
+            )
+        )
