@@ -65,9 +65,7 @@ def _failed(solver: Any, msg: Any, monitor: Monitor) -> Stop:
     return Stop("integration_failed", solver.t, y, str(msg))
 
 
-def _samples_at_stop(
-    sol: Any, t_out: np.ndarray, k: int, t_stop: float, out: np.ndarray
-) -> int:
+def _samples_at_stop(sol: Any, t_out: np.ndarray, k: int, t_stop: float, out: np.ndarray) -> int:
     """The samples of the stopping step up to ``t_stop`` from its interpolant ``sol``
     (one call for every sample, element-wise the same numbers as one call a sample)."""
     k_end = int(np.searchsorted(t_out, t_stop, side="right"))

@@ -299,7 +299,17 @@ class LeanDOP853(DOP853):
         DK = self._extra_stages()
         return int(
             _dense_fill(
-                F, DK, self.h_previous, self.y_old, self.y, self.K_extended[0], self.f,
-                float(self.t_old), t_out, k, t_hi, out,
+                F,
+                DK,
+                self.h_previous,
+                self.y_old,
+                self.y,
+                self.K_extended[0],
+                self.f,
+                float(self.t_old),
+                t_out,
+                k,
+                t_hi,
+                out,
             )
         )

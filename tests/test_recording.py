@@ -1,0 +1,221 @@
+"""The recording of the states at the output times, checked against scipy's own sampling.
+
+The continuous engine writes the state at each output time straight into the records, from
+the 7th-order interpolant of the DOP853 step covering it (:meth:`LeanDOP853.sample_into`, one
+compiled call a step); the values must be those of ``dense_output()(t)`` bit for bit, with
+the same three extra evaluations a step, and a run's samples those of
+``scipy.integrate.solve_ivp(..., t_eval=...)`` on the same vector field. :class:`Records`
+keeps rows in arrays grown by doubling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.integrate as si
+
+import pidpbc_pin as pp
+from pidpbc_pin.simulation import continuous
+from pidpbc_pin.simulation.closed_loop import Records
+from pidpbc_pin.simulation.dop853 import LeanDOP853
+
+PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
+Q0 = np.array([math.radians(20.0), -0.6])
+
+
+def _forced_pendulum(t, y):
+    """A damped, forced pendulum with a passive third state (nonlinear, time-varying)."""
+    return np.array([y[1], -math.sin(y[0]) - 0.1 * y[1] + math.cos(1.3 * t), y[0] * y[1]])
+
+
+def _sample_grid(t0, t1, count, seed):
+    """Increasing sample times inside (t0, t1]: random ones plus t1 itself."""
+    rng = np.random.default_rng(seed)
+    return np.unique(np.concatenate([rng.uniform(t0, t1, count), [t1]]))
+
+
+@pytest.mark.parametrize(
+    ("count", "kw"),
+    [
+        (400, {"rtol": 1e-9, "atol": 1e-11}),  # a few samples a step
+        (5, {"rtol": 1e-9, "atol": 1e-11}),  # most steps hold none
+        (3000, {"rtol": 1e-6, "atol": 1e-9, "max_step": 0.3}),  # tens of samples a step
+    ],
+)
+def test_sample_into_is_the_dense_output_bit_for_bit(count, kw):
+    """Two solvers in lockstep, one sampled by dense_output(), one by sample_into: the same
+    rows, the same returned indices (searchsorted's), the same nfev and the same steps."""
+    t_out = _sample_grid(0.0, 12.0, count, seed=count)
+    a = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 12.0, **kw)
+    b = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 12.0, **kw)
+    ref = np.full((t_out.size, 3), np.nan)
+    got = np.full((t_out.size, 3), np.nan)
+    k = 0
+    while a.status == "running":
+        a.step()
+        b.step()
+        assert a.t == b.t and np.array_equal(a.y, b.y)
+        k_end = int(np.searchsorted(t_out, a.t, side="right"))
+        if k_end > k:
+            ref[k:k_end] = a.dense_output()(t_out[k:k_end]).T
+            assert b.sample_into(t_out, k, b.t, got) == k_end
+        assert a.nfev == b.nfev
+        k = k_end
+    assert k == t_out.size and a.nfev == b.nfev
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_sample_into_stops_at_t_hi_and_writes_nothing_else():
+    """Only the rows with t_out[j] <= t_hi are written; the others stay untouched."""
+    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, rtol=1e-9, atol=1e-11)
+    s.step()
+    s.step()
+    t_old, t_new = s.t_old, s.t
+    t_out = np.array([0.0, *(t_old + np.array([0.2, 0.5, 0.9]) * (t_new - t_old)), t_new, 4.0])
+    out = np.full((t_out.size, 3), -7.0)
+    t_hi = float(t_out[3])
+    assert s.sample_into(t_out, 1, t_hi, out) == 4
+    np.testing.assert_array_equal(out[1:4], s.dense_output()(t_out[1:4]).T)
+    assert np.all(out[[0, 4, 5]] == -7.0)
+
+
+def test_sample_into_of_a_vectorised_problem_runs_scipys_dense_output():
+    """A vectorised problem runs scipy's code (not the lean path): same values as scipy's."""
+
+    def fun(t, y):
+        return np.stack([y[1], -np.sin(y[0])])
+
+    kw = {"rtol": 1e-8, "atol": 1e-10, "vectorized": True}
+    a = LeanDOP853(fun, 0.0, np.array([1.0, 0.0]), 3.0, **kw)
+    ref_solver = si.DOP853(fun, 0.0, np.array([1.0, 0.0]), 3.0, **kw)
+    a.step()
+    ref_solver.step()
+    t_out = ref_solver.t_old + np.array([0.25, 0.5, 1.0]) * (ref_solver.t - ref_solver.t_old)
+    out = np.empty((3, 2))
+    assert a.sample_into(t_out, 0, a.t, out) == 3
+    np.testing.assert_array_equal(out, ref_solver.dense_output()(t_out).T)
+
+
+# ------------------------------------------------------------------ the engine's records
+@pytest.fixture(scope="module")
+def incline():
+    return pp.load_model("cart_pendulum_incline")
+
+
+def _captured_segments(monkeypatch, ctrl, with_reference=True, **kw):
+    """Run simulate and keep, segment by segment, what integrate received and wrote, and the
+    samples of solve_ivp(DOP853, t_eval) on the same vector field from the same state, taken
+    just before (the vector field reads the controller of the segment in force)."""
+    seen = []
+    original = continuous.integrate
+
+    def spy(fun, t0, x0, t1, t_out, out, events, opts, first_step, *rest):
+        ref = None
+        if with_reference:
+            ref = si.solve_ivp(
+                fun,
+                (t0, t1),
+                np.array(x0),
+                method="DOP853",
+                t_eval=t_out,
+                rtol=opts["rtol"],
+                atol=opts["atol"],
+                max_step=opts["max_step"],
+                first_step=None if first_step is None else min(first_step, t1 - t0),
+            )  # the step size of the previous segment carried over, as integrate does
+        res = original(fun, t0, x0, t1, t_out, out, events, opts, first_step, *rest)
+        seen.append((t0, t1, t_out.copy(), out[: res[4]].copy(), ref))
+        return res
+
+    monkeypatch.setattr(continuous, "integrate", spy)
+    tr = pp.simulate(ctrl, Q0, **kw)
+    return tr, seen
+
+
+@pytest.mark.parametrize("n_out", [1001, 20001])
+def test_engine_samples_are_solve_ivps_t_eval_samples(incline, monkeypatch, n_out):
+    """Each segment's samples equal solve_ivp(DOP853, t_eval) on the same vector field from
+    the same state: scipy's own driver choosing the samples of each step (bit for bit)."""
+    ctrl = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
+    tr, seen = _captured_segments(
+        monkeypatch,
+        ctrl,
+        t_final=10.0,
+        setpoints=[(5.0, [-0.3])],
+        n_out=n_out,
+        rtol=1e-9,
+        atol=1e-11,
+    )
+    assert tr.success and len(seen) == 2
+    n = incline.n
+    for t0, t1, t_out, rows, ref in seen:
+        assert ref.status == 0 and rows.shape == (t_out.size, 2 * n + incline.m)
+        np.testing.assert_array_equal(rows, ref.y.T)
+        inside = np.flatnonzero((tr.t > t0) & (tr.t < t1))
+        np.testing.assert_array_equal(tr.t[inside], t_out)
+        np.testing.assert_array_equal(tr.q[inside], rows[:, :n])
+        np.testing.assert_array_equal(tr.v[inside], rows[:, n : 2 * n])
+        np.testing.assert_array_equal(tr.xi[inside], rows[:, 2 * n :])
+
+
+def test_a_stopped_run_keeps_the_samples_up_to_the_stop(incline, monkeypatch):
+    """A stop event inside a step: the samples before it are kept (from the step's
+    interpolant), none after it, and the last sample is the stop itself."""
+    ctrl = pp.PIDPBC(incline, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
+    tr, seen = _captured_segments(
+        monkeypatch, ctrl, False, t_final=20.0, n_out=4001, max_state_norm=1e3
+    )
+    assert tr.status == "diverged", tr.message
+    ((t0, t1, t_out, rows, ref),) = seen
+    t_stop = tr.t[-1]
+    kept = t_out[t_out <= t_stop]
+    assert 0 < kept.size < t_out.size and rows.shape[0] == kept.size
+    np.testing.assert_array_equal(tr.t[1:-1], kept[kept < t_stop])
+    assert np.abs(tr.q[-1]).max() == pytest.approx(1e3, rel=1e-9) or np.abs(tr.v[-1]).max() == (
+        pytest.approx(1e3, rel=1e-9)
+    )
+
+
+def test_records_grow_and_keep_their_rows_in_order():
+    """append / reserve + commit beyond the first capacity: every row kept, in order."""
+    r = Records()
+    r.start(dim=3, k=2, m=1, sampled=False, capacity=4)
+    rng = np.random.default_rng(0)
+    states, times = [], []
+    for j in range(6):  # beyond the capacity of 4
+        x = rng.normal(size=5)  # longer than dim: the first 3 entries are kept
+        r.append(0.1 * j, x, seg=0)
+        states.append(x[:3])
+        times.append(0.1 * j)
+    rows = r.reserve(9)
+    block = rng.normal(size=(9, 3))
+    rows[:] = block
+    ts = 1.0 + 0.01 * np.arange(7)
+    r.commit(ts, seg=1)  # 7 of the 9 rows reserved were filled
+    states.extend(block[:7])
+    times.extend(ts)
+    r.append(2.0, np.arange(3.0), seg=1)
+    states.append(np.arange(3.0))
+    times.append(2.0)
+    t, X, seg, xi, tau = r.arrays()
+    assert r.size == 14 and r.t == times
+    np.testing.assert_array_equal(t, times)
+    np.testing.assert_array_equal(X, np.array(states))
+    np.testing.assert_array_equal(seg, [0] * 6 + [1] * 8)
+    assert xi.shape == (14, 0) and tau.shape == (14, 0)
+
+
+def test_records_of_sampled_data_keep_the_held_state_and_torque():
+    r = Records()
+    assert r.t == [] and r.size == 0
+    r.start(dim=4, k=2, m=1, sampled=True, capacity=1)
+    for j in range(5):
+        r.append(float(j), np.full(4, j), seg=j // 3, xi=np.array([j, -j]), tau=np.array([2 * j]))
+    t, X, seg, xi, tau = r.arrays()
+    np.testing.assert_array_equal(t, np.arange(5.0))
+    np.testing.assert_array_equal(X[:, 0], np.arange(5.0))
+    np.testing.assert_array_equal(xi, np.stack([np.arange(5), -np.arange(5)], axis=1))
+    np.testing.assert_array_equal(tau[:, 0], 2 * np.arange(5))
+    np.testing.assert_array_equal(seg, [0, 0, 0, 1, 1])
