@@ -178,6 +178,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"   ratio read / 2 samples = {t1001 / t2:.2f}   (aim <= {AIM_DIAGNOSTICS:g}); "
         f"not read: {t1001_lazy / t2:.2f}"
     )
+    extra = tr1001.nfev - tr2.nfev  # the dense output's evaluations (3 a step with samples)
+    floor_lazy = t2 * (1.0 + extra / tr2.nfev)  # those at the mean cost of an evaluation
+    print(
+        f"   recording the states: {(t1001_lazy - t2) * 1e3:.1f} ms over n_out=2, of which "
+        f"{extra} more evaluations {(floor_lazy - t2) * 1e3:.1f} ms (floor ratio "
+        f"{floor_lazy / t2:.2f}); the rest {(t1001_lazy - floor_lazy) * 1e3:.1f} ms"
+    )
     N = len(tr1001)
     read_us = min(reads) / N * 1e6
     floor_us = best["floor"] / N * 1e6
