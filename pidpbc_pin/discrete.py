@@ -56,7 +56,7 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import TYPE_CHECKING, Any, TypeAlias
+from typing import TYPE_CHECKING, TypeAlias
 
 import numpy as np
 import pinocchio as pin
@@ -68,6 +68,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
     from .controller import PIDPBC
+    from .protocols import FloatArray
     from .robot import Robot
 
 #: What ``torque_limits`` accepts: None, "urdf", a bound b (scalar or (m,)) for [-b, b], or a
@@ -198,6 +199,12 @@ class DiscretePIDPBC:
         self._n, self._s, self._m = robot.n, robot.s, robot.m
         self._limits = _limits(torque_limits, robot)
         self._fast = self._ctrl.derivative == "exact" and _kernels.torque_exact_compiled is not None
+        # PIDPBC's own tick (exact derivative, integrator form) runs crba, Coriolis and gravity
+        # at the tick's state on the private data: the clamp reads them back, no second pass
+        self._reuse_terms = self._fast and all(
+            getattr(type(self._ctrl), name) is getattr(PIDPBC, name)
+            for name in ("evaluate", "sampled_update", "sampled_update_unchecked")
+        )
         self._started = False
         self.ticks = 0
         self.saturated = False
@@ -350,10 +357,12 @@ class DiscretePIDPBC:
         lo, hi = self._limits  # type: ignore[misc]
         if self._y_prev is None:  # no integration at the first tick: z1 = z1_pid
             return z1_pid, tau_pid, False
-        terms = self._dynamics(q, v) if self._fast else None
+        terms = self._tick_terms(q, v) if self._fast else None
         if np.array_equal(self._z1, self._z1_pid):  # the applied integrator is the paper's:
             # its update and its torque are the tick's
             z1_new, tau_new = z1_pid, tau_pid
+        elif terms is not None:  # the tick's arithmetic on the applied integrator
+            z1_new, tau_new = self._applied_tick(terms, v)
         else:
             z1_new = self._ctrl.tustin(self._z1, self._y_prev, y, self.dt)
             tau_new = self._law(terms, q, v, z1_new, z2)
@@ -372,7 +381,35 @@ class DiscretePIDPBC:
         gravity."""
         return self._ctrl.robot.pinocchio_terms(q, v)
 
-    def _kernel(self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray) -> tuple[Any, ...]:
+    def _tick_terms(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
+        """The dynamics terms of this tick's state for the clamp: read back from the private
+        ``pin.Data``, where the tick left them (:meth:`Robot.last_pinocchio_terms
+        <pidpbc_pin.robot.Robot.last_pinocchio_terms>`), or, behind a subclass's own tick,
+        from a new pass (:meth:`_dynamics`)."""
+        if self._reuse_terms:
+            return self._ctrl.robot.last_pinocchio_terms(q)
+        return self._dynamics(q, v)
+
+    def _applied_tick(self, terms: _Dynamics, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(z1_k, tau at z1_k) for the applied integrator: Tustin's update from the held
+        z1 and the torque there, by the compiled tick of :meth:`PIDPBC.sampled_update`
+        (``PIDPBC.tustin``'s arithmetic, bit for bit) on this tick's terms. det K is the
+        tick's (it depends on q alone), checked there."""
+        from . import _kernels_numba  # loaded: the compiled torque kernel is (self._fast)
+
+        c = self._ctrl
+        Mu, C, gp, spring = terms
+        params, gains = c.kernel_parameters
+        tick = _kernels_numba.sampled_tick_packed
+        idx = c.robot.velocity_index
+        z0, y0 = self._z1, self._y_prev
+        tau, _, z1, _ = tick(Mu, C, gp, spring, idx, v, z0, y0, 0.5 * self.dt, params, gains)
+        return z1, tau
+
+    def _kernel(
+        self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray
+    ) -> tuple[FloatArray, float, FloatArray]:
+        """(tau, det K, y_d) of the compiled torque kernel on this tick's terms."""
         c = self._ctrl
         Mu, C, gp, spring = terms
         params, gains = c.kernel_parameters

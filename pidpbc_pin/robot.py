@@ -1256,6 +1256,25 @@ class Robot:
         self.data = self.model.createData()
         self._data0 = self._model0.createData()
 
+    # ------------------------------------------------------------------ buffers
+    def last_pinocchio_terms(
+        self, q: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """What :meth:`pinocchio_terms` returns, read back from :attr:`data` without
+        computing: the upper triangle of M, C and g that the last ``pin.crba``,
+        ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity`` on
+        :attr:`data` left there (``data.M``, ``data.C``, ``data.g``, Pinocchio's velocity
+        order), and the springs' :math:`k (q - q_0)` (n,) at q (paper order, zeros without
+        springs).
+
+        For a caller that knows the last pass over :attr:`data` was at (q, v) (e.g. a
+        controller tick that owns its robot's data): the terms again at about a third of
+        the cost of the three calls (reading ``data.M``, ``data.C``, ``data.g``). No checks.
+        """
+        data = self.data
+        spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
+        return data.M, data.C, data.g, spring
+
 
 def _read_only_arrays(state: Mapping[str, object]) -> tuple[str, ...]:
     """Names of the read-only NumPy arrays in an object's ``__dict__`` (pickling drops the

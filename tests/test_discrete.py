@@ -415,3 +415,172 @@ def test_example_hardware_loop_on_mujoco_agrees_with_pinocchio():
     pin_run, mj_run = ex.run("pinocchio", 10.0), ex.run("mujoco", 10.0)
     assert np.max(np.abs(mj_run["error"])) < TOL_FINAL, mj_run
     np.testing.assert_allclose(mj_run["error"], pin_run["error"], atol=1e-5)
+
+
+# ---------------------------------------------------------------------------- saturated tick
+def _sprung_and_continuous() -> dict[str, pp.PIDPBC]:
+    """The cart-pole with a spring on the cart (springs: the tick's NumPy path) and with a
+    continuous hinge (nq != nv: the tick maps configurations itself)."""
+    plain = pp.load_model("cart_pole")
+    act = list(plain.actuated_joints)
+    sprung = pp.Robot.from_urdf(plain.urdf_xml, actuated=act, springs={act[0]: 3.0})
+    cont_xml = plain.urdf_xml.replace('type="revolute"', 'type="continuous"')
+    continuous = pp.Robot.from_urdf(cont_xml, actuated=act)
+    assert continuous.has_continuous_joints and sprung.has_springs
+    return {
+        "springs": pp.PIDPBC(sprung, PAPER_GAINS, np.zeros(2)),
+        "continuous": pp.PIDPBC(continuous, PAPER_GAINS, np.zeros(2)),
+    }
+
+
+def _saturating_case(name: str) -> tuple[pp.PIDPBC, np.ndarray, np.ndarray, float]:
+    """(controller, qs, vs, bound): a sampled-data transient and 0.4 of its peak torque."""
+    if name in ("springs", "continuous"):
+        ctrl, q0 = _sprung_and_continuous()[name], np.full(2, 0.2)
+    else:
+        spec = CASES[name]
+        robot = pp.load_model(spec["model"])
+        ctrl, q0 = pp.PIDPBC(robot, spec["gains"], np.zeros(robot.n), **spec["kw"]), spec["q0"]
+    traj = pp.simulate(ctrl, q0, t_final=1.0, control_period=T, t_eval=np.linspace(0, 1, 101))
+    free = ctrl.discrete(T)
+    free.reset(traj.q[0], traj.v[0])
+    peak = max(float(np.max(np.abs(free.step(q, v)))) for q, v in zip(traj.q, traj.v, strict=True))
+    return ctrl, traj.q, traj.v, 0.4 * peak
+
+
+#: tick of a set-point change to q* = (0, -0.3) in the saturated replays of the cart-pendulum
+#: (from Q0 alone the anti-windup never holds z1 there)
+SWITCH = (60, np.array([0.0, -0.3]))
+
+
+def _switch(case: str, k: int) -> np.ndarray | None:
+    return SWITCH[1] if k == SWITCH[0] and case in ("exact", "no_cancellation") else None
+
+
+def _reference_anti_windup(case, ctrl, qs, vs, bound):
+    """Conditional integration with resynchronisation written out from the module docstring
+    on the controller's public, checked calls: ``evaluate`` (a new pass over the dynamics
+    for every torque), ``PIDPBC.tustin`` and, at a set-point change, ``integrator_jump``.
+    Rows (tau, z1, z1_pid, frozen, saturated)."""
+    z1 = z1_pid = np.asarray(ctrl.initial_integrator(qs[0]), dtype=float)
+    y_prev, rows = None, []
+    for k, (q, v) in enumerate(zip(qs, vs, strict=True)):
+        q_new = _switch(case, k)
+        if q_new is not None:
+            jump = ctrl.integrator_jump(q_new)
+            ctrl, z1, z1_pid = ctrl.with_setpoint(q_new), z1 + jump, z1_pid + jump
+        y = ctrl.evaluate(q, v, z1_pid)[1]  # y_d: the compiled kernel's, z1 does not enter
+        pid_new = z1_pid if y_prev is None else pp.PIDPBC.tustin(z1_pid, y_prev, y, T)
+        tau = ctrl.evaluate(q, v, pid_new)[0]
+        new, frozen, saturated = pid_new, False, bool(np.any(np.abs(tau) > bound))
+        if saturated and y_prev is not None:
+            cand = pid_new if np.array_equal(z1, z1_pid) else pp.PIDPBC.tustin(z1, y_prev, y, T)
+            tau_cand, tau_old = ctrl.evaluate(q, v, cand)[0], ctrl.evaluate(q, v, z1)[0]
+            out = ((tau_cand > bound) & (tau_cand > tau_old)) | (
+                (tau_cand < -bound) & (tau_cand < tau_old)
+            )
+            frozen = bool(np.any(out))
+            new, tau = (z1.copy(), tau_old) if frozen else (cand, tau_cand)
+        tau = np.clip(tau, -bound, bound)
+        z1, z1_pid, y_prev = new, pid_new, y
+        rows.append(np.concatenate([tau, z1, z1_pid, [frozen, saturated]]))
+    return np.array(rows)
+
+
+def _saturated_replay(case: str, st: DiscretePIDPBC, qs: np.ndarray, vs: np.ndarray) -> np.ndarray:
+    """The stepper's rows (tau, z1, z1_pid, frozen, saturated) along (qs, vs)."""
+    st.reset(qs[0], vs[0])
+    rows = []
+    for k, (q, v) in enumerate(zip(qs, vs, strict=True)):
+        if _switch(case, k) is not None:
+            st.set_q_star(_switch(case, k))
+        tau = st.step(q, v)
+        rows.append(np.concatenate([tau, st.z1, st.z1_pid, [st.frozen, st.saturated]]))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("case", ["exact", "no_cancellation", "crane_m2", "springs", "continuous"])
+def test_saturated_ticks_match_the_anti_windup_written_out(case):
+    """The clamp reuses the tick's M, C, grad V (read back from the stepper's own data);
+    the reference evaluates every torque afresh: the same numbers, bit for bit, on ticks
+    where z1 is held, released and resynchronised."""
+    ctrl, qs, vs, bound = _saturating_case(case)
+    got = _saturated_replay(case, ctrl.discrete(T, torque_limits=bound), qs, vs)
+    ref = _reference_anti_windup(case, ctrl, qs, vs, bound)
+    assert ref[:, -2].sum() >= 3, (case, "too few held ticks to test the clamp")
+    assert ref[:, -1].sum() > ref[:, -2].sum(), (case, "no saturated tick that integrates")
+    np.testing.assert_array_equal(got, ref, err_msg=case)
+
+
+class _CountingPinocchio:
+    """Counts the calls of crba, computeCoriolisMatrix and computeGeneralizedGravity (the
+    real functions are called)."""
+
+    NAMES = ("crba", "computeCoriolisMatrix", "computeGeneralizedGravity")
+
+    def __init__(self, monkeypatch) -> None:
+        import pinocchio as pin
+
+        self.calls = dict.fromkeys(self.NAMES, 0)
+        for name in self.NAMES:
+            real = getattr(pin, name)
+
+            def counted(*args, _real=real, _name=name):
+                self.calls[_name] += 1
+                return _real(*args)
+
+            monkeypatch.setattr(pin, name, counted)
+
+
+@pytest.mark.parametrize("case", ["exact", "crane_m2", "springs", "continuous"])
+def test_the_clamp_adds_no_pass_over_the_dynamics(case, monkeypatch):
+    """A saturated tick, held or integrating, calls crba, Coriolis and gravity as often as
+    the unsaturated tick at the same measurement: once each on the compiled tick (no
+    springs, nq = nv); the NumPy tick of springs or continuous joints makes its own two."""
+    ctrl, qs, vs, bound = _saturating_case(case)
+    counter = _CountingPinocchio(monkeypatch)  # before the steppers build their fast tick
+    st, free = ctrl.discrete(T, torque_limits=bound), ctrl.discrete(T)
+    st.reset(qs[0], vs[0])
+    free.reset(qs[0], vs[0])
+    held = 0
+    for k, (q, v) in enumerate(zip(qs, vs, strict=True)):
+        if _switch(case, k) is not None:
+            st.set_q_star(_switch(case, k))  # (its quadratures are not a tick's)
+            free.set_q_star(_switch(case, k))
+        c0 = dict(counter.calls)
+        free.step(q, v)
+        c1 = dict(counter.calls)
+        st.step(q, v)
+        c2 = dict(counter.calls)
+        held += st.frozen
+        free_calls = {name: c1[name] - c0[name] for name in counter.NAMES}
+        sat_calls = {name: c2[name] - c1[name] for name in counter.NAMES}
+        assert sat_calls == free_calls, (case, k, st.saturated, st.frozen)
+        if case in ("exact", "crane_m2"):
+            assert set(sat_calls.values()) == {1}, (case, k, sat_calls)
+    assert held >= 3, case
+
+
+class _OwnEvaluate(pp.PIDPBC):
+    """A subclass with its own ``evaluate`` (the same law) that leaves its robot's
+    ``pin.Data`` at another configuration: the clamp must not take the tick's dynamics
+    terms from there."""
+
+    def evaluate(self, q, v, z1, z2=None):
+        out = super().evaluate(q, v, z1, z2)
+        self.robot.mass_matrix(np.asarray(q) + 0.3)
+        return out
+
+
+#: a subclass's tick (its own evaluate, y_d by NumPy) against the compiled one: rounding
+TOL_SUBCLASS = 1e-12
+
+
+def test_a_subclass_with_its_own_evaluate_saturates_as_the_plain_controller():
+    ctrl, qs, vs, bound = _saturating_case("crane_m2")
+    sub = _OwnEvaluate(ctrl.robot, CRANE_GAINS, np.zeros(4))
+    plain = _saturated_replay("crane_m2", ctrl.discrete(T, torque_limits=bound), qs, vs)
+    got = _saturated_replay("crane_m2", sub.discrete(T, torque_limits=bound), qs, vs)
+    np.testing.assert_array_equal(got[:, -2:], plain[:, -2:])  # held and saturated ticks
+    assert plain[:, -2].sum() >= 3
+    np.testing.assert_allclose(got[:, :-2], plain[:, :-2], rtol=TOL_SUBCLASS, atol=TOL_SUBCLASS)

@@ -544,3 +544,23 @@ def test_prop1_fails_when_A2_fails(offset, holds, rng, open_loop, smooth_input):
         assert max(err_u, err_a) <= PROP1_RTOL
     else:
         assert max(err_u, err_a) > PROP1_VIOLATION
+
+
+@pytest.mark.parametrize("kind", ["plain", "springs", "continuous"])
+def test_last_pinocchio_terms_reads_back_the_last_pass(kind):
+    """What ``pinocchio_terms`` returned, read back from ``robot.data`` (no computation)
+    after crba, Coriolis and gravity at (q, v); the spring force at q."""
+    base = pp.load_model("cart_pole")
+    act = list(base.actuated_joints)
+    xml = base.urdf_xml
+    if kind == "continuous":
+        xml = xml.replace('type="revolute"', 'type="continuous"')
+    springs = {act[0]: 3.0} if kind == "springs" else None
+    robot = pp.Robot.from_urdf(xml, actuated=act, springs=springs)
+    q, v = np.array([0.4, -0.3]), np.array([0.7, 1.1])
+    fresh = [np.array(a) for a in robot.pinocchio_terms(q, v)]
+    back = robot.last_pinocchio_terms(q)
+    for name, a, b in zip(("M upper", "C", "g", "spring"), fresh, back, strict=True):
+        np.testing.assert_array_equal(b, a, err_msg=f"{kind}: {name}")
+    robot.pinocchio_terms(q + 0.2, v)  # another pass: the buffers follow it
+    assert not np.array_equal(robot.last_pinocchio_terms(q)[0], fresh[0])
