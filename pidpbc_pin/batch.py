@@ -31,9 +31,9 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias, overload
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDict, cast, overload
 
 import numpy as np
 
@@ -44,6 +44,7 @@ from .simulation import STATUSES, Trajectory, simulate
 
 if TYPE_CHECKING:
     import pandas as pd
+    from distributed import Client
     from numpy.typing import ArrayLike
 
     from .simulation import Controller
@@ -53,6 +54,34 @@ __all__ = ["BATCH_STATUSES", "BatchResult", "RunSummary", "simulate_many"]
 #: Possible values of a run's status: those of :data:`pidpbc_pin.simulation.STATUSES`, and
 #: ``"error"`` for a run that raised before or while running (its message says why).
 BATCH_STATUSES = (*STATUSES, "error")
+
+#: Keyword arguments of :func:`~pidpbc_pin.simulate`, passed on as given (each value is
+#: whatever its keyword accepts; simulate() validates them).
+Keywords: TypeAlias = "dict[str, Any]"
+#: What ``simulate_many(..., backend=)`` accepts: None or "joblib" (local processes), "dask"
+#: (the current ``dask.distributed`` Client) or a ``dask.distributed.Client``.
+Backend: TypeAlias = "str | Client | None"
+#: What ``simulate(..., disturbance=)`` accepts: a constant (m,) or a function of t [s].
+Disturbance: TypeAlias = "ArrayLike | Callable[[float], ArrayLike] | None"
+
+
+class Settling(TypedDict, total=False):
+    """Keywords of :meth:`Trajectory.settling_time <pidpbc_pin.Trajectory.settling_time>`
+    for the settling-time column of a batch (``simulate_many(..., settling=)``)."""
+
+    band: float
+    coordinates: Iterable[str | int] | str | int | None
+    absolute: float | Sequence[float] | None
+    reference: str
+
+
+class _Bar(Protocol):
+    """The progress bar as the batch uses it (``tqdm.auto.tqdm``)."""
+
+    def update(self, n: int) -> object: ...
+
+    def close(self) -> None: ...
+
 
 # Per-run arguments of simulate_many -> the simulate() keyword each one feeds.
 _PER_RUN = {"plants": "plant", "disturbances": "disturbance", "seeds": "seed"}
@@ -447,10 +476,10 @@ def _pack(rows: Sequence[_Row], n: int, m: int, keep: bool) -> _Rows:
 
 
 #: One task: runs [(index, q0, v0, per-run keywords)] done one after the other by a worker.
-_Chunk: TypeAlias = "list[tuple[int, np.ndarray, np.ndarray, dict[str, Any]]]"
+_Chunk: TypeAlias = "list[tuple[int, np.ndarray, np.ndarray, Keywords]]"
 
 
-def _summarise(index: int, traj: Trajectory, settling: Mapping[str, Any]) -> _Row:
+def _summarise(index: int, traj: Trajectory, settling: Settling) -> _Row:
     err = np.asarray(traj.final_error(), dtype=float)
     tau = np.abs(np.asarray(traj.tau, dtype=float))
     finite = np.isfinite(tau)
@@ -471,10 +500,10 @@ def _summarise(index: int, traj: Trajectory, settling: Mapping[str, Any]) -> _Ro
 
 def _run_chunk(
     ctrl: Controller,
-    common: Mapping[str, Any],
+    common: Keywords,
     jobs: _Chunk,
     keep: bool,
-    settling: Mapping[str, Any],
+    settling: Settling,
 ) -> _Rows:
     """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
 
@@ -501,15 +530,13 @@ def _run_chunk(
                 np.nan,
                 0,
             )
-        cost: dict[str, Any] = {
-            "wall_time": time.perf_counter() - wall0,
-            "cpu_time": time.process_time() - cpu0,
-        }
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         if traj is not None and keep:
             if traj.controller is ctrl:  # the caller has it: no copy of the robot travels back
                 traj.controller = None
-            cost["trajectory"] = traj
-        rows.append(row._replace(**cost))
+        else:
+            traj = None
+        rows.append(row._replace(wall_time=wall, cpu_time=cpu, trajectory=traj))
     return _pack(rows, n, m, keep)
 
 
@@ -545,10 +572,10 @@ _LOCAL = threading.local()
 _KEPT_CONTROLLERS = 2
 
 
-def _received(shipped: _Shipped) -> Any:
+def _received(shipped: _Shipped) -> Controller:
     """This thread's copy of the shipped controller: unpickled on the thread's first task of
     the batch, then reused (the serial run likewise reuses one controller for every run)."""
-    cache: dict[str, Any] | None = getattr(_LOCAL, "controllers", None)
+    cache: dict[str, Controller] | None = getattr(_LOCAL, "controllers", None)
     if cache is None:
         cache = _LOCAL.controllers = {}
     ctrl = cache.pop(shipped.token, None)
@@ -560,9 +587,11 @@ def _received(shipped: _Shipped) -> Any:
     return ctrl
 
 
-def _run_shipped(shipped: _Shipped, *args: Any) -> _Rows:
+def _run_shipped(
+    shipped: _Shipped, common: Keywords, jobs: _Chunk, keep: bool, settling: Settling
+) -> _Rows:
     """:func:`_run_chunk` in a worker, on this thread's copy of the shipped controller."""
-    return _run_chunk(_received(shipped), *args)
+    return _run_chunk(_received(shipped), common, jobs, keep, settling)
 
 
 # ---------------------------------------------------------------------------- validation
@@ -586,7 +615,7 @@ def _vectors(x: ArrayLike, what: str, n: int, names: Sequence[str]) -> np.ndarra
     return arr
 
 
-def _per_run_list(value: object, what: str) -> list[Any]:
+def _per_run_list(value: object, what: str) -> list[object]:
     if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Iterable):
         raise ConfigurationError(
             f"{what} must be a sequence with one entry per run, got {type(value).__name__}"
@@ -647,9 +676,9 @@ class _Plan:
 
     q0s: np.ndarray
     v0s: np.ndarray
-    extras: list[dict[str, Any]]
-    common: dict[str, Any]
-    settling: dict[str, Any] = field(default_factory=dict)
+    extras: list[Keywords]
+    common: Keywords
+    settling: Settling = field(default_factory=lambda: Settling(band=0.02))
 
     @property
     def N(self) -> int:
@@ -660,10 +689,10 @@ def _plan(
     ctrl: Controller,
     q0s: ArrayLike,
     v0s: ArrayLike | None,
-    per_run: Mapping[str, Any],
-    options: Any,
-    common: dict[str, Any],
-    settling: Mapping[str, Any] | None,
+    per_run: Mapping[str, object],
+    options: object,
+    common: Keywords,
+    settling: Mapping[str, object] | None,
 ) -> _Plan:
     """Validate every argument and broadcast the per-run ones to N runs."""
     robot = getattr(ctrl, "robot", None)
@@ -677,7 +706,7 @@ def _plan(
     _check_keywords(common, "the common keywords", accepted)
     q = _vectors(q0s, "q0s", n, names)
     v = np.zeros((1, n)) if v0s is None else _vectors(v0s, "v0s", n, names)
-    lists: dict[str, list[Any]] = {}
+    lists: dict[str, list[object]] = {}
     for arg, value in per_run.items():
         if value is None:
             continue
@@ -702,23 +731,35 @@ def _plan(
     if isinstance(seeds, (int, np.integer)):
         for i, seed in enumerate(_spawn_seeds(int(seeds), N)):
             extras[i]["seed"] = seed
-    settling = {"band": 0.02} if settling is None else dict(settling)
-    _check_settling(settling)
-    _check_settling_values(settling)
+    _own_plant_travels_with_the_controller(robot, common, extras)
     return _Plan(
         np.broadcast_to(q, (N, n)).copy(),
         np.broadcast_to(v, (N, n)).copy(),
         extras,
         common,
-        settling,
+        _settling(settling),
     )
 
 
+def _own_plant_travels_with_the_controller(
+    robot: object, common: Keywords, extras: list[Keywords]
+) -> None:
+    """Drop ``plant=`` where it is the controller's own robot (simulate()'s default).
+
+    Sent to a worker on its own, that robot would arrive as a copy, not as the robot of the
+    worker's copy of the controller, and simulate() takes the plant for the model only when
+    it *is* the controller's robot (it then reads qdd off the recorded signals): the run
+    would differ in the last bits from the one made in this process."""
+    for keywords in (common, *extras):
+        if keywords.get("plant") is robot:
+            del keywords["plant"]
+
+
 def _extras(
-    lists: Mapping[str, list[Any]], N: int, given: set[str], accepted: set[str] | None
-) -> list[dict[str, Any]]:
+    lists: Mapping[str, list[object]], N: int, given: set[str], accepted: set[str] | None
+) -> list[Keywords]:
     """Each run's own simulate() keywords, from the per-run lists (all of length N)."""
-    extras: list[dict[str, Any]] = [{} for _ in range(N)]
+    extras: list[Keywords] = [{} for _ in range(N)]
     for arg, values in lists.items():
         for i, val in enumerate(values):
             if arg != "options":
@@ -742,7 +783,22 @@ def _extras(
     return extras
 
 
-def _check_settling(settling: Mapping[str, Any]) -> None:
+def _settling(settling: Mapping[str, object] | None) -> Settling:
+    """The validated settling keywords (default ``{"band": 0.02}``), a copy."""
+    if settling is None:
+        return Settling(band=0.02)
+    if not isinstance(settling, Mapping):
+        raise ConfigurationError(
+            "settling must be a dict of Trajectory.settling_time keywords, got "
+            f"{type(settling).__name__}"
+        )
+    out = dict(settling)
+    _check_settling(out)
+    _check_settling_values(out)
+    return cast(Settling, out)  # keys checked against settling_time's, values above
+
+
+def _check_settling(settling: Mapping[str, object]) -> None:
     accepted = set(inspect.signature(Trajectory.settling_time).parameters) - {"self"}
     unknown = set(settling) - accepted
     if unknown:
@@ -752,7 +808,7 @@ def _check_settling(settling: Mapping[str, Any]) -> None:
         )
 
 
-def _check_settling_values(settling: Mapping[str, Any]) -> None:
+def _check_settling_values(settling: Mapping[str, object]) -> None:
     band = settling.get("band", 0.02)
     if not (isinstance(band, (int, float, np.floating)) and math.isfinite(band) and band > 0):
         raise ConfigurationError(f"settling band must be finite and > 0, got {band!r}")
@@ -769,7 +825,7 @@ def _check_settling_values(settling: Mapping[str, Any]) -> None:
         )
 
 
-def _simulate_defaults() -> dict[str, Any]:
+def _simulate_defaults() -> Keywords:
     """simulate()'s arguments after (ctrl, q0, v0), with their defaults."""
     params = inspect.signature(simulate).parameters.values()
     return {
@@ -779,7 +835,7 @@ def _simulate_defaults() -> dict[str, Any]:
     }
 
 
-def _validate_run(ctrl: Controller, plan: _Plan, i: int, extra: Mapping[str, Any]) -> None:
+def _validate_run(ctrl: Controller, plan: _Plan, i: int, extra: Keywords) -> None:
     """simulate()'s own validation of run i's arguments (nothing is integrated)."""
     from .simulation.options import make_options
 
@@ -817,7 +873,7 @@ def _chunks(plan: _Plan, size: int) -> list[_Chunk]:
     return [jobs[k : k + size] for k in range(0, len(jobs), size)]
 
 
-def _progress_bar(show: bool | None, total: int, tasks: int) -> Any:
+def _progress_bar(show: bool | None, total: int, tasks: int) -> _Bar | None:
     """A tqdm bar counting runs, or None. ``None``: shown when stderr is a terminal and the
     batch has more than one task."""
     if show is None:
@@ -829,7 +885,7 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> Any:
     return tqdm(total=total, unit="run", desc="simulate_many", leave=True)
 
 
-def _collect(results: Iterable[_Rows], bar: Any) -> list[_Rows]:
+def _collect(results: Iterable[_Rows], bar: _Bar | None) -> list[_Rows]:
     """The tasks' results as they come (any order), counted on the progress bar."""
     out: list[_Rows] = []
     try:
@@ -844,13 +900,18 @@ def _collect(results: Iterable[_Rows], bar: Any) -> list[_Rows]:
 
 
 def _run_serial(
-    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any
+    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: _Bar | None
 ) -> list[_Rows]:
     return _collect((_run_chunk(ctrl, plan.common, c, keep, plan.settling) for c in chunks), bar)
 
 
 def _run_joblib(
-    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any, workers: int
+    ctrl: Controller,
+    plan: _Plan,
+    chunks: list[_Chunk],
+    keep: bool,
+    bar: _Bar | None,
+    workers: int,
 ) -> list[_Rows]:
     from joblib import Parallel, delayed
 
@@ -863,7 +924,12 @@ def _run_joblib(
 
 
 def _run_dask(
-    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: Any, client: Any
+    ctrl: Controller,
+    plan: _Plan,
+    chunks: list[_Chunk],
+    keep: bool,
+    bar: _Bar | None,
+    client: Client,
 ) -> list[_Rows]:
     from dask.distributed import as_completed
 
@@ -883,7 +949,7 @@ def _run_dask(
         client.cancel(remote)
 
 
-def _dask_client(backend: object) -> Any:
+def _dask_client(backend: object) -> Client:
     """The dask.distributed Client of ``backend="dask"`` (the current one) or a Client."""
     try:
         from dask.distributed import Client, default_client
@@ -903,7 +969,7 @@ def _dask_client(backend: object) -> Any:
         ) from exc
 
 
-def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Any, int]:
+def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | None, int]:
     """(kind, client or None, workers) for ``backend`` and ``n_jobs``."""
     if (
         isinstance(backend, str)
@@ -952,15 +1018,15 @@ def simulate_many(
     v0s: ArrayLike | None = None,
     *,
     plants: Sequence[Robot] | None = None,
-    disturbances: Sequence[Any] | None = None,
-    seeds: int | Sequence[Any] | None = None,
+    disturbances: Sequence[Disturbance] | None = None,
+    seeds: int | Sequence[int | None] | None = None,
     options: Sequence[Mapping[str, Any]] | None = None,
     n_jobs: int = -1,
-    backend: Any = None,
+    backend: Backend = None,
     chunk_size: int | None = None,
     keep_trajectories: bool = False,
     progress: bool | None = None,
-    settling: Mapping[str, Any] | None = None,
+    settling: Mapping[str, object] | None = None,
     **kwargs: Any,
 ) -> BatchResult:
     """Run independent closed loops ``simulate(ctrl, q0s[i], v0=v0s[i], **kwargs, ...)``.
@@ -1048,7 +1114,7 @@ def simulate_many(
     bar = _progress_bar(progress, plan.N, len(chunks))
     keep = bool(keep_trajectories)
     t0 = time.perf_counter()
-    if kind == "dask":
+    if client is not None:  # kind == "dask"
         rows = _run_dask(ctrl, plan, chunks, keep, bar, client)
     elif kind == "joblib":
         rows = _run_joblib(ctrl, plan, chunks, keep, bar, workers)

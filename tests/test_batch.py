@@ -454,6 +454,7 @@ def test_common_and_per_run_keywords_combine_before_validation(ctrl):
         (([0.1, 0.2],), {"chunk_size": 0}, "chunk_size must be an integer >= 1"),
         (([0.1, 0.2],), {"settling": {"width": 1}}, r"settling has \['width'\]"),
         (([0.1, 0.2],), {"settling": {"band": -1}}, "settling band must be finite and > 0"),
+        (([0.1, 0.2],), {"settling": 0.05}, "settling must be a dict of Trajectory.settling"),
     ],
 )
 def test_batch_argument_errors_raise_before_any_run(ctrl, args, kwargs, match):
@@ -523,3 +524,16 @@ def test_default_chunking_gives_each_worker_about_four_tasks(ctrl):
 def test_docstring_example_runs():
     result = doctest.testmod(batch_module, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0, result
+
+
+def test_a_common_plant_that_is_the_model_gives_the_runs_of_this_process(ctrl, robot):
+    """``plant=ctrl.robot`` as a common keyword: worker runs equal the direct runs (the
+    plant is the worker's controller's own robot, not a copy sent beside it)."""
+    q0s = np.array([[0.2, -0.6], [0.1, 0.3]])
+    common = {"t_final": 0.3, "n_out": 4, "control_period": 0.01}
+    runs = pp.simulate_many(
+        ctrl, q0s, plant=robot, n_jobs=2, chunk_size=1, keep_trajectories=True, **common
+    )
+    for i, q0 in enumerate(q0s):
+        direct = pp.simulate(ctrl, q0, plant=robot, **common)
+        assert _same_trajectory(runs.trajectories[i], direct), i

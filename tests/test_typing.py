@@ -57,7 +57,17 @@ import numpy as np
 
 import pidpbc_pin as pp
 from pidpbc_pin.protocols import FloatArray, RobotLike, TrajectoryLike
-from pidpbc_pin.simulation import Controller
+from pidpbc_pin.simulation import (
+    Controller,
+    SupportsAuxiliary,
+    SupportsDiagnostics,
+    SupportsForms,
+    SupportsSampledData,
+    SupportsSetpoints,
+    SupportsSignalBatch,
+    SupportsStop,
+    SupportsUncheckedControl,
+)
 from pidpbc_pin.viz import static_html
 
 robot = pp.load_model("cart_pendulum_incline")
@@ -74,6 +84,16 @@ report = pp.check_assumptions(robot, domain={"cart": (-1.0, 1.0)})
 in_class: bool = report.in_class
 stepper = ctrl.discrete(1e-3, torque_limits="urdf")
 html = static_html(traj, camera={"target": (0.0, 0.0, 0.0), "position": (0, -2, 0)})
+stop: SupportsStop = ctrl
+setpoints: SupportsSetpoints = ctrl
+lqr_setpoints: SupportsSetpoints = lqr
+sampled: SupportsSampledData = ctrl
+diagnostics: SupportsDiagnostics = ctrl
+auxiliary: SupportsAuxiliary = ctrl
+signals: SupportsSignalBatch = ctrl
+forms: SupportsForms = ctrl
+unchecked: SupportsUncheckedControl = ctrl
+runs = pp.simulate_many(ctrl, [[0.1, 0.0]], seeds=[1, 2], settling={"band": 0.05}, n_jobs=1)
 
 pp.simulate(ctrl, [0.1, 0.0], plant="cart_pendulum_incline")  # E: arg-type
 pp.simulate(ctrl, None)  # E: arg-type
@@ -81,6 +101,8 @@ pp.simulate(robot, [0.1, 0.0])  # E: arg-type
 not_a_float: float = robot.mass_matrix([0.1, 0.0])  # E: assignment
 not_text: str = ctrl.det_gain([0.0, 0.0])  # E: assignment
 pp.PIDPBC(robot, gains, np.zeros(robot.n), check_class=1.5)  # E: arg-type
+pp.simulate_many(ctrl, [[0.1, 0.0]], backend=3)  # E: arg-type
+pp.simulate_many(ctrl, [[0.1, 0.0]], seeds=[0.5])  # E: list-item
 """
 
 

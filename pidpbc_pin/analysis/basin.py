@@ -40,6 +40,7 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure, SubFigure
     from numpy.typing import ArrayLike
 
+    from ..batch import Backend
     from ..simulation import Controller
     from .region import RegionEstimate
 
@@ -366,7 +367,7 @@ def basin_map(
     tolerance: float = BASIN_TOLERANCE,
     v0: ArrayLike | None = None,
     n_jobs: int = -1,
-    backend: object = None,
+    backend: Backend = None,
     **kwargs: Any,
 ) -> BasinMap:
     """Simulated basin of attraction of a controller on a grid of initial states.

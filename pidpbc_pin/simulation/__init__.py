@@ -14,6 +14,7 @@ Nothing here imports ``scipy.integrate`` until a run starts.
 from .engine import simulate
 from .protocol import (
     Controller,
+    SupportsAuxiliary,
     SupportsDiagnostics,
     SupportsForms,
     SupportsSampledData,
@@ -30,6 +31,7 @@ __all__ = [
     "STATUSES",
     "Controller",
     "LimitReport",
+    "SupportsAuxiliary",
     "SupportsDiagnostics",
     "SupportsForms",
     "SupportsSampledData",

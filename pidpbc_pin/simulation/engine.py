@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 
     from ..protocols import TorqueLimits
     from ..robot import Robot
-    from .protocol import Controller
+    from .protocol import Controller, SupportsStop
 
 __all__ = ["ENGINES", "run_pinocchio", "simulate"]
 
@@ -59,7 +59,7 @@ def _message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
     where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n : 2 * n])}"
     status = stop.status
     if status == "singular_gain" and not stop.detail:
-        c = loop.ctrl
+        c = cast("SupportsStop", loop.ctrl)  # a stop of its margin: the controller has one
         value = float(c.stop_margin(stop.x[:n], stop.x[n : 2 * n], loop.xi_of(stop.x)))
         name = getattr(c, "stop_name", "the stop margin")
         reason = getattr(c, "stop_reason", "the control law becomes undefined")

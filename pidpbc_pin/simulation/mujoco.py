@@ -640,13 +640,16 @@ def _result(
 
     traj = assemble(loop, status, message, wall)
     qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
+    # the deferred signals: their arrays (None for a signal the controller has not) by name
+    pending: Callable[[str], dict[str, FloatArray | None]] | None
     pending = traj.__dict__.get("_deferred")
     if pending is None:
         traj.qdd = qdd
     else:  # the signals stay deferred; qdd is MuJoCo's, not the Pinocchio plant's
+        deferred = pending
 
-        def evaluate(part: str = "all") -> dict[str, Any]:
-            values = {} if part == "qdd" else pending(part)  # qdd: MuJoCo's own
+        def evaluate(part: str = "all") -> dict[str, FloatArray | None]:
+            values = {} if part == "qdd" else deferred(part)  # qdd: MuJoCo's own
             values["qdd"] = qdd
             return values
 

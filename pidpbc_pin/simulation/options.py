@@ -289,8 +289,10 @@ def _controllers(
     out = [ctrl]
     for i, (ts, qs) in enumerate(schedule):
         try:
-            # _schedule checked that the controller has with_setpoint
-            out.append(cast("SupportsSetpoints", out[-1]).with_setpoint(qs))
+            # _schedule checked that the controller has with_setpoint, which returns a
+            # controller of the same kind (a Controller, as out[-1] is)
+            new = cast("SupportsSetpoints", out[-1]).with_setpoint(qs)
+            out.append(cast("Controller", new))
         except Exception as exc:
             raise SimulationError(
                 f"setpoints[{i}] (t = {ts:g} s): q_star = {fmt(qs)} cannot be assigned: {exc}"

@@ -18,7 +18,8 @@ Required members: :attr:`robot`, :attr:`q_star`, :attr:`state_size`, :meth:`init
 :meth:`control`. Optional members (looked up with ``getattr``): a stop condition
 (:class:`SupportsStop`), set-point changes (:class:`SupportsSetpoints`), its own
 discretisation for sampled data (:class:`SupportsSampledData`), recorded signals and a
-dissipation rate (:class:`SupportsDiagnostics`, :class:`SupportsSignalBatch`), alternative
+dissipation rate (:class:`SupportsDiagnostics`, :class:`SupportsSignalBatch`, with the
+auxiliary quadratures of :class:`SupportsAuxiliary`), alternative
 forms of the same law (:class:`SupportsForms`) and a control call without argument checks
 for the hot loop (:class:`SupportsUncheckedControl`). :func:`check_controller` says which
 required member is missing.
@@ -33,12 +34,17 @@ import numpy as np
 from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from typing_extensions import Self
+
     from ..protocols import FloatArray
     from ..robot import Robot
 
 __all__ = [
     "REQUIRED_MEMBERS",
     "Controller",
+    "SupportsAuxiliary",
     "SupportsDiagnostics",
     "SupportsForms",
     "SupportsSampledData",
@@ -101,7 +107,11 @@ class SupportsStop(Protocol):
     status :attr:`stop_status` (PID-PBC: ``"singular_gain"``, det K(q_u) -> 0, A5).
     """
 
-    stop_status: str
+    @property
+    def stop_status(self) -> str | None:
+        """The status of a run stopped by the margin; ``None``: no stop watched (PID-PBC's
+        filtered derivative, which inverts no K)."""
+        ...
 
     def stop_margin(self, q: FloatArray, v: FloatArray, xi: FloatArray) -> float: ...
 
@@ -110,12 +120,13 @@ class SupportsStop(Protocol):
 class SupportsSetpoints(Protocol):
     """Optional: set-point schedules ``simulate(..., setpoints=[(t, q_star), ...])``."""
 
-    def with_setpoint(self, q_star: FloatArray) -> Controller:
+    def with_setpoint(self, q_star: FloatArray) -> Self:
         """The same controller regulating to another equilibrium (validated)."""
         ...
 
-    def state_jump(self, new: Controller, xi: FloatArray) -> FloatArray:
-        """The controller state right after switching from ``self`` to ``new``."""
+    def state_jump(self, new: Self, xi: FloatArray) -> FloatArray:
+        """The controller state right after switching from ``self`` to ``new`` (made by
+        ``self.with_setpoint``)."""
         ...
 
 
@@ -173,8 +184,9 @@ class SupportsDiagnostics(Protocol):
         tau: FloatArray,
         aux: FloatArray | None,
         period: float,
-    ) -> dict[str, FloatArray]:
-        """Signals at the samples (rows); ``period`` is the control period (0: continuous)."""
+    ) -> Mapping[str, FloatArray | None]:
+        """Signals at the samples (rows), None for one the controller does not have;
+        ``period`` is the control period (0: continuous)."""
         ...
 
     def dissipation_rate(
@@ -217,6 +229,26 @@ class SupportsForms(Protocol):
     form: str
 
     def with_form(self, form: str) -> Controller: ...
+
+
+@runtime_checkable
+class SupportsAuxiliary(Protocol):
+    """Optional: auxiliary quadratures the engine integrates along the true motion for the
+    controller's :meth:`~SupportsDiagnostics.diagnostics` (see there; PID-PBC: V_N(q_u))."""
+
+    def auxiliary_states(self, sampled: bool) -> int:
+        """How many (k >= 0) for a continuous (``sampled=False``) or a sampled-data run."""
+        ...
+
+    def auxiliary_initial(self, q0: FloatArray, v0: FloatArray) -> FloatArray:
+        """Their values (k,) at the initial state."""
+        ...
+
+    def auxiliary_rate(
+        self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray | None
+    ) -> FloatArray:
+        """Their rates (k,) at the true state (``xi_dot`` None between sampled ticks)."""
+        ...
 
 
 def check_controller(ctrl: object, what: str = "ctrl") -> None:

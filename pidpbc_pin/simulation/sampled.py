@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import pinocchio as pin
@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
     from ..protocols import FloatArray
-    from .protocol import Controller
+    from .protocol import Controller, SupportsStop
 
 __all__ = ["MAX_FIXED_STEP", "run_sampled"]
 
@@ -62,8 +62,8 @@ class _Ticker:
         self.stepper: _FixedStep | None = None  # told the held torque at each tick
         self._update_of: object = None  # the controller whose update call is cached
         # sampled_update(q, v, xi, period, memory) -> (tau, xi, memory); memory is the
-        # controller's own (any value)
-        self._update: Callable[..., tuple[ArrayLike, ArrayLike, Any]] | None = None
+        # controller's own (opaque here)
+        self._update: Callable[..., tuple[ArrayLike, ArrayLike, object]] | None = None
 
     def measure(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self.loop.n
@@ -105,7 +105,7 @@ class _Ticker:
         if not finite(tau):
             raise NonFinite(t, x.copy(), f"the controller's torque ({fmt(tau)})")
         if loop.watch:  # the law is evaluated, hence can be singular, at the ticks only
-            margin = float(loop.ctrl.stop_margin(q, v, xi))
+            margin = float(cast("SupportsStop", loop.ctrl).stop_margin(q, v, xi))
             if loop.sign0 * margin / loop.scale0 - loop.opts.det_threshold <= 0:
                 raise NonFinite(t, x.copy(), "", loop.stop_status or "singular_gain")
         loop.held_xi = xi
