@@ -9,7 +9,11 @@ the minimum over ``--repeats`` repeats of ``timeit`` (robust to other processes)
 2. **Pinocchio**: the calls a tick rests on, at the same state and on the stepper's own data:
    ``pin.crba``, ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity``;
 3. the ratio step / Pinocchio, and the same with a saturating ``torque_limits`` (the
-   anti-windup evaluates the law up to three times a tick while saturated).
+   anti-windup evaluates the law up to three times a tick while saturated), in its two
+   regimes: the applied integrator is the paper's (z1 = z1_pid: one more torque, at the
+   previous z1) and it was held before (z1 != z1_pid: Tustin's update of the applied z1 and
+   two more torques). Both are measured at rest, (q, 0), where y_d = 0 makes every tick the
+   same (a saturated tick at a moving state drifts out of its regime within the repeats).
 
 Usage::
 
@@ -59,19 +63,42 @@ def _measure(name: str, number: int, repeats: int) -> None:
         + mean_call(lambda: pin.computeGeneralizedGravity(model, data, qp), number, repeats)
     )
     t_step = mean_call(lambda: stepper.step(q, v), number, repeats)
-    tau = float(np.max(np.abs(stepper.step(q, v))))
-    sat = ctrl.discrete(DT, torque_limits=0.5 * tau)
-    sat.reset(q0)
-    sat.step(q, v)
-    t_sat = mean_call(lambda: sat.step(q, v), number, repeats)
-    assert sat.saturated
+    t_sync, t_held = _saturated(ctrl, q0, q, v, number, repeats)
     print(f"{name} (n = {robot.n}, m = {robot.m}):")
     print(f"  step                       {1e6 * t_step:8.2f} us")
     print(f"  Pinocchio calls of a tick  {1e6 * pin_cost:8.2f} us  (crba + Coriolis + gravity)")
     print(f"  step / Pinocchio           {t_step / pin_cost:8.2f}")
-    print(
-        f"  step, saturated            {1e6 * t_sat:8.2f} us  ({t_sat / pin_cost:.2f} x Pinocchio)"
-    )
+    for label, t_sat in (("z1 = z1_pid", t_sync), ("z1 held", t_held)):
+        print(
+            f"  step, saturated, {label:11s} {1e6 * t_sat:6.2f} us  "
+            f"({t_sat / pin_cost:.2f} x Pinocchio)"
+        )
+
+
+def _saturated(
+    ctrl: pp.PIDPBC, q0: np.ndarray, q: np.ndarray, v: np.ndarray, number: int, repeats: int
+) -> tuple[float, float]:
+    """Mean time of a saturated tick at rest (q, 0) [s]: (z1 = z1_pid, z1 held before)."""
+    rest = np.zeros_like(v)
+    probe = ctrl.discrete(DT)
+    probe.reset(q0)
+    bound = 0.5 * float(np.max(np.abs(probe.step(q, rest))))
+    sync = ctrl.discrete(DT, torque_limits=bound)
+    sync.reset(q0)
+    held = ctrl.discrete(DT, torque_limits=bound)
+    held.reset(q0)
+    for _ in range(10_000):  # moving: until the anti-windup holds z1
+        held.step(q, v)
+        if held.frozen:
+            break
+    for st in (sync, held):
+        st.step(q, rest)
+        st.step(q, rest)  # y_d = 0 from here on: every tick the same
+    assert sync.saturated and np.array_equal(sync.z1, sync.z1_pid)
+    assert held.saturated and not np.array_equal(held.z1, held.z1_pid)
+    times = [mean_call(lambda st=st: st.step(q, rest), number, repeats) for st in (sync, held)]
+    assert sync.saturated and held.saturated and not np.array_equal(held.z1, held.z1_pid)
+    return times[0], times[1]
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -272,3 +272,23 @@ def _sampled_tick_packed(
 
 
 sampled_tick_packed = _sampled_tick_packed
+
+
+# ---------------------------------------------------------------------- the stepper's clamp
+@_njit
+def _held_tick_packed(
+    M_upper, Cp, g_pin, spring_grad, idx, v, z_prev, y_prev, half_T, params, gains
+):
+    """The anti-windup of ``DiscretePIDPBC`` on a held integrator in one call: the torque at
+    the held z_{k-1}, Tustin's z_k = z_{k-1} + T/2 (y_{d,k-1} + y_{d,k}) and the torque at
+    z_k, in the arithmetic of :func:`_sampled_tick_packed` (bit for bit). Returns
+    (tau at z_{k-1}, z_k, tau at z_k)."""
+    tau_held, _, y = _torque_exact_packed(
+        M_upper, Cp, g_pin, spring_grad, idx, v, z_prev, params, gains
+    )
+    z = z_prev + half_T * (y_prev + y)
+    tau, _, _ = _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z, params, gains)
+    return tau_held, z, tau
+
+
+held_tick_packed = _held_tick_packed

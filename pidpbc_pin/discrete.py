@@ -65,6 +65,8 @@ from . import _kernels, validation
 from .errors import ConfigurationError
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from numpy.typing import ArrayLike
 
     from .controller import PIDPBC
@@ -209,8 +211,9 @@ class DiscretePIDPBC:
         self.ticks = 0
         self.saturated = False
         self.frozen = False
-        self._z1 = np.zeros(self._m)
-        self._z1_pid = np.zeros(self._m)
+        # the applied integrator and the paper's; the same array while they agree (never
+        # written in place: each tick makes new ones)
+        self._z1 = self._z1_pid = np.zeros(self._m)
         self._z2: np.ndarray | None = None
         self._y_prev: np.ndarray | None = None
 
@@ -287,7 +290,8 @@ class DiscretePIDPBC:
             raise ConfigurationError("z2 is only for derivative='filtered'")
         else:
             z2v = None
-        self._z1, self._z1_pid, self._z2 = z1v.copy(), z1v.copy(), z2v
+        self._z1 = self._z1_pid = z1v.copy()
+        self._z2 = z2v
         self._y_prev = None
         self._started = True
         self.ticks = 0
@@ -303,8 +307,9 @@ class DiscretePIDPBC:
         c = self._ctrl
         jump = np.asarray(c.integrator_jump(q_star), dtype=float)
         self._ctrl = c.with_setpoint(q_star)
-        self._z1 = self._z1 + jump
+        synced = self._z1 is self._z1_pid
         self._z1_pid = self._z1_pid + jump
+        self._z1 = self._z1_pid if synced else self._z1 + jump
         return jump
 
     # ------------------------------------------------------------------ one tick
@@ -358,18 +363,20 @@ class DiscretePIDPBC:
         if self._y_prev is None:  # no integration at the first tick: z1 = z1_pid
             return z1_pid, tau_pid, False
         terms = self._tick_terms(q, v) if self._fast else None
-        if np.array_equal(self._z1, self._z1_pid):  # the applied integrator is the paper's:
-            # its update and its torque are the tick's
+        if self._z1 is self._z1_pid:  # the applied integrator is the paper's: its update
+            # and its torque are the tick's (where they are equal arrays but not the same,
+            # the branches below compute the same numbers)
             z1_new, tau_new = z1_pid, tau_pid
+            tau_old = self._law(terms, q, v, self._z1, z2)
         elif terms is not None:  # the tick's arithmetic on the applied integrator
-            z1_new, tau_new = self._applied_tick(terms, v)
+            tau_old, z1_new, tau_new = self._applied_tick(terms, v)
         else:
             z1_new = self._ctrl.tustin(self._z1, self._y_prev, y, self.dt)
             tau_new = self._law(terms, q, v, z1_new, z2)
-        tau_old = self._law(terms, q, v, self._z1, z2)
+            tau_old = self._law(terms, q, v, self._z1, z2)
         outward = ((tau_new > hi) & (tau_new > tau_old)) | ((tau_new < lo) & (tau_new < tau_old))
         if np.any(outward):
-            return self._z1.copy(), tau_old, True
+            return self._z1, tau_old, True  # held (an array no tick writes in place)
         return z1_new, tau_new, False
 
     # ------------------------------------------------------------------ the law
@@ -390,21 +397,21 @@ class DiscretePIDPBC:
             return self._ctrl.robot.last_pinocchio_terms(q)
         return self._dynamics(q, v)
 
-    def _applied_tick(self, terms: _Dynamics, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(z1_k, tau at z1_k) for the applied integrator: Tustin's update from the held
-        z1 and the torque there, by the compiled tick of :meth:`PIDPBC.sampled_update`
-        (``PIDPBC.tustin``'s arithmetic, bit for bit) on this tick's terms. det K is the
-        tick's (it depends on q alone), checked there."""
-        from . import _kernels_numba  # loaded: the compiled torque kernel is (self._fast)
-
+    def _applied_tick(
+        self, terms: _Dynamics, v: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(tau at the held z1, z1_k, tau at z1_k) for the applied integrator in one compiled
+        call on this tick's terms: the torque kernel at z1, Tustin's update (the arithmetic
+        of :meth:`PIDPBC.tustin` and of the compiled tick of :meth:`PIDPBC.sampled_update`,
+        bit for bit) and the kernel at z1_k. det K is the tick's (it depends on q alone),
+        checked there."""
         c = self._ctrl
         Mu, C, gp, spring = terms
         params, gains = c.kernel_parameters
-        tick = _kernels_numba.sampled_tick_packed
+        held = _held_tick()
         idx = c.robot.velocity_index
         z0, y0 = self._z1, self._y_prev
-        tau, _, z1, _ = tick(Mu, C, gp, spring, idx, v, z0, y0, 0.5 * self.dt, params, gains)
-        return z1, tau
+        return held(Mu, C, gp, spring, idx, v, z0, y0, 0.5 * self.dt, params, gains)
 
     def _kernel(
         self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray
@@ -432,6 +439,18 @@ class DiscretePIDPBC:
         tau, detK, _ = self._kernel(terms, v, z1)
         c.check_det(q, detK)
         return tau
+
+
+_HELD: list[Callable[..., tuple[FloatArray, FloatArray, FloatArray]]] = []
+
+
+def _held_tick() -> Callable[..., tuple[FloatArray, FloatArray, FloatArray]]:
+    """``_kernels_numba.held_tick_packed`` (loaded once the compiled torque kernel is)."""
+    if not _HELD:
+        from . import _kernels_numba
+
+        _HELD.append(_kernels_numba.held_tick_packed)
+    return _HELD[0]
 
 
 def _numeric(x: object) -> bool:
