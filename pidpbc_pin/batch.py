@@ -44,7 +44,7 @@ from .simulation import STATUSES, Trajectory, simulate
 
 if TYPE_CHECKING:
     import pandas as pd
-    from distributed import Client
+    from dask.distributed import Client
     from numpy.typing import ArrayLike
 
     from .simulation import Controller

@@ -27,7 +27,7 @@ required member is missing.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, cast, runtime_checkable
 
 import numpy as np
 
@@ -35,8 +35,6 @@ from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
-
-    from typing_extensions import Self
 
     from ..protocols import FloatArray
     from ..robot import Robot
@@ -116,15 +114,19 @@ class SupportsStop(Protocol):
     def stop_margin(self, q: FloatArray, v: FloatArray, xi: FloatArray) -> float: ...
 
 
+#: A controller with set-point changes, and the one ``with_setpoint`` makes (the same kind).
+_S = TypeVar("_S", bound="SupportsSetpoints")
+
+
 @runtime_checkable
 class SupportsSetpoints(Protocol):
     """Optional: set-point schedules ``simulate(..., setpoints=[(t, q_star), ...])``."""
 
-    def with_setpoint(self, q_star: FloatArray) -> Self:
+    def with_setpoint(self: _S, q_star: FloatArray) -> _S:
         """The same controller regulating to another equilibrium (validated)."""
         ...
 
-    def state_jump(self, new: Self, xi: FloatArray) -> FloatArray:
+    def state_jump(self: _S, new: _S, xi: FloatArray) -> FloatArray:
         """The controller state right after switching from ``self`` to ``new`` (made by
         ``self.with_setpoint``)."""
         ...
