@@ -18,29 +18,33 @@ Required members: :attr:`robot`, :attr:`q_star`, :attr:`state_size`, :meth:`init
 :meth:`control`. Optional members (looked up with ``getattr``): a stop condition
 (:class:`SupportsStop`), set-point changes (:class:`SupportsSetpoints`), its own
 discretisation for sampled data (:class:`SupportsSampledData`), recorded signals and a
-dissipation rate (:class:`SupportsDiagnostics`, :class:`SupportsSignalBatch`), alternative
-forms of the same law (:class:`SupportsForms`), a control call without argument checks for
-the hot loop (:class:`SupportsUncheckedControl`) and the whole closed loop on the controller's
-own model in one call (:class:`SupportsModelField`). :func:`check_controller` says which
+dissipation rate (:class:`SupportsDiagnostics`, :class:`SupportsSignalBatch`, with the
+auxiliary quadratures of :class:`SupportsAuxiliary`), alternative forms of the same law
+(:class:`SupportsForms`), a control call without argument checks for the hot loop
+(:class:`SupportsUncheckedControl`) and the whole closed loop on the controller's own model in
+one call (:class:`SupportsModelField`). :func:`check_controller` says which
 required member is missing.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Protocol, cast, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar, cast, runtime_checkable
 
 import numpy as np
 
 from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from ..protocols import FloatArray
     from ..robot import Robot
 
 __all__ = [
     "REQUIRED_MEMBERS",
     "Controller",
+    "SupportsAuxiliary",
     "SupportsDiagnostics",
     "SupportsForms",
     "SupportsModelField",
@@ -104,21 +108,30 @@ class SupportsStop(Protocol):
     status :attr:`stop_status` (PID-PBC: ``"singular_gain"``, det K(q_u) -> 0, A5).
     """
 
-    stop_status: str
+    @property
+    def stop_status(self) -> str | None:
+        """The status of a run stopped by the margin; ``None``: no stop watched (PID-PBC's
+        filtered derivative, which inverts no K)."""
+        ...
 
     def stop_margin(self, q: FloatArray, v: FloatArray, xi: FloatArray) -> float: ...
+
+
+#: A controller with set-point changes, and the one ``with_setpoint`` makes (the same kind).
+_S = TypeVar("_S", bound="SupportsSetpoints")
 
 
 @runtime_checkable
 class SupportsSetpoints(Protocol):
     """Optional: set-point schedules ``simulate(..., setpoints=[(t, q_star), ...])``."""
 
-    def with_setpoint(self, q_star: FloatArray) -> Controller:
+    def with_setpoint(self: _S, q_star: FloatArray) -> _S:
         """The same controller regulating to another equilibrium (validated)."""
         ...
 
-    def state_jump(self, new: Controller, xi: FloatArray) -> FloatArray:
-        """The controller state right after switching from ``self`` to ``new``."""
+    def state_jump(self: _S, new: _S, xi: FloatArray) -> FloatArray:
+        """The controller state right after switching from ``self`` to ``new`` (made by
+        ``self.with_setpoint``)."""
         ...
 
 
@@ -176,8 +189,9 @@ class SupportsDiagnostics(Protocol):
         tau: FloatArray,
         aux: FloatArray | None,
         period: float,
-    ) -> dict[str, FloatArray]:
-        """Signals at the samples (rows); ``period`` is the control period (0: continuous)."""
+    ) -> Mapping[str, FloatArray | None]:
+        """Signals at the samples (rows), None for one the controller does not have;
+        ``period`` is the control period (0: continuous)."""
         ...
 
     def dissipation_rate(
@@ -237,6 +251,26 @@ class SupportsModelField(Protocol):
     """
 
     def model_field(self) -> Callable[[np.ndarray], tuple[np.ndarray, bool]] | None: ...
+
+
+@runtime_checkable
+class SupportsAuxiliary(Protocol):
+    """Optional: auxiliary quadratures the engine integrates along the true motion for the
+    controller's :meth:`~SupportsDiagnostics.diagnostics` (see there; PID-PBC: V_N(q_u))."""
+
+    def auxiliary_states(self, sampled: bool) -> int:
+        """How many (k >= 0) for a continuous (``sampled=False``) or a sampled-data run."""
+        ...
+
+    def auxiliary_initial(self, q0: FloatArray, v0: FloatArray) -> FloatArray:
+        """Their values (k,) at the initial state."""
+        ...
+
+    def auxiliary_rate(
+        self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray | None
+    ) -> FloatArray:
+        """Their rates (k,) at the true state (``xi_dot`` None between sampled ticks)."""
+        ...
 
 
 def check_controller(ctrl: object, what: str = "ctrl") -> None:
