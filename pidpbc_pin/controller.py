@@ -41,9 +41,9 @@ by that constant so that the closed loop still regulates to exactly :math:`q^\\s
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
 import pinocchio as pin
@@ -63,10 +63,21 @@ from .robot import SCALE_FLOOR, Robot
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
+    from ._diagnostics import SignalBatch
     from .analysis.linearize import Linearization
     from .assumptions import AssumptionReport
     from .discrete import DiscretePIDPBC, TorqueLimits
     from .protocols import ComplexArray, DomainLike, FloatArray
+
+    #: ``control_unchecked(q, v, xi) -> (tau, xi_dot)``
+    _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
+    #: ``field(x) -> (dx/dt, ok)`` of :meth:`PIDPBC.model_field`
+    _Field = Callable[[FloatArray], tuple[FloatArray, bool]]
+    #: ``law(q, v, z1_prev, T, y_prev) -> (tau_k, z1_k, y_k)`` of a sampled-data tick
+    _Tick = Callable[
+        [FloatArray, FloatArray, FloatArray, float, FloatArray | None],
+        tuple[FloatArray, FloatArray, FloatArray],
+    ]
 
 __all__ = [
     "A5_MARGIN",
@@ -569,7 +580,9 @@ class PIDPBC:
         return tau - self.robot.potential_gradient(q)[self._s :]
 
     # ------------------------------------------------------------------ the control law
-    def torque(self, q: Any, v: Any, z1: Any, z2: Any = None) -> np.ndarray:
+    def torque(
+        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
+    ) -> np.ndarray:
         """Actuated forces tau (m,) [N] or [N m] of the PID-PBC.
 
         ``derivative="exact"``: solves :math:`K(q_u) u = -K_P y_d - K_I z_1 - S` (eq. (14) [bark]),
@@ -615,7 +628,7 @@ class PIDPBC:
         )
 
     def evaluate(
-        self, q: Any, v: Any, z1: Any, z2: Any = None
+        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """(tau, y_d, det K) in one pass over the dynamics: what a simulator needs each step.
 
@@ -948,7 +961,7 @@ class PIDPBC:
             z2 = xi if self.derivative == "filtered" else None
         return z1, z2
 
-    def control(self, q: Any, v: Any, xi: Any) -> tuple[np.ndarray, np.ndarray]:
+    def control(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
         (11) [pidcon1]), dz2/dt = b (y_d - z2) (eq. (17) [appdif])."""
         if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
@@ -958,7 +971,8 @@ class PIDPBC:
                 robot.check_vector(v, "v"),
                 robot.check_vector(xi, "xi", self._m),
             )
-        z1, z2 = self._parts(q, xi)
+        # evaluate checks what _parts slices out of xi
+        z1, z2 = self._parts(cast("FloatArray", q), cast("FloatArray", xi))
         tau, yd, _ = self.evaluate(q, v, z1, z2)
         if z2 is None:
             return tau, (yd if self.form == "integrator" else np.zeros(0))
@@ -976,7 +990,7 @@ class PIDPBC:
             law = self.__dict__["_law"] = self.__dict__["control_unchecked"] = self._make_law()
         return law(q, v, xi)
 
-    def _make_law(self) -> Any:
+    def _make_law(self) -> _Law:
         """The closure behind :meth:`control_unchecked`, with every lookup done once."""
         if not (self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate):
             return self.control
@@ -984,7 +998,9 @@ class PIDPBC:
         kernel = _kernels.torque_exact_compiled
         if kernel is None or robot.has_continuous_joints or robot.has_springs:
 
-            def numpy_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> Any:
+            def numpy_law(
+                q: np.ndarray, v: np.ndarray, xi: np.ndarray
+            ) -> tuple[FloatArray, FloatArray]:
                 tau, detK, yd = self._torque_exact(q, v, xi)
                 self.check_det(q, detK)
                 self._last_det = (q.copy(), detK)
@@ -997,7 +1013,7 @@ class PIDPBC:
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity
 
-        def law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> Any:
+        def law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
             qp, vp = (q, v) if inv is None else (q[inv], v[inv])
             Mu = crba(model, data, qp)
             C = coriolis(model, data, qp, vp)
@@ -1009,7 +1025,7 @@ class PIDPBC:
 
         return law
 
-    def model_field(self) -> Any:
+    def model_field(self) -> _Field | None:
         """The closed loop on the controller's own model as one compiled pass (cached):
         ``field(x) -> (dx/dt, ok)`` for x = (q, qdot, z1) (2n + m,) in the paper's order,
 
@@ -1034,7 +1050,7 @@ class PIDPBC:
             field = self.__dict__["_field"] = self._make_field()
         return field
 
-    def _make_field(self) -> Any:
+    def _make_field(self) -> _Field | None:
         robot = self.robot
         kernel = _kernels.closed_loop_field_compiled
         if (
@@ -1090,7 +1106,7 @@ class PIDPBC:
             plain = self.__dict__["_plain"] = type(self).evaluate is PIDPBC.evaluate
         return plain
 
-    def stop_margin(self, q: Any, v: Any, xi: Any) -> float:
+    def stop_margin(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float:
         """det K(q_u) (the engine stops where it falls, relative to its initial value).
 
         An adaptive integrator asks for it at the end point of each step, where the last
@@ -1102,7 +1118,7 @@ class PIDPBC:
         fast = self._stop_margin_from_law(q, v, xi)
         return self.det_gain(q) if fast is None else fast
 
-    def _stop_margin_from_law(self, q: Any, v: Any, xi: Any) -> float | None:
+    def _stop_margin_from_law(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float | None:
         """det K(q_u) as the simulation's own control law computes it (one kernel call, about
         a tenth of :meth:`det_gain`), where that law is built and the arguments are what it
         takes; ``None`` otherwise, or where K(q_u) is singular (the law raises there).
@@ -1160,7 +1176,7 @@ class PIDPBC:
         return z + 0.5 * period * (y_prev + y)
 
     def sampled_update(
-        self, q: Any, v: Any, xi: Any, period: float, memory: Any
+        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, period: float, memory: FloatArray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """A tick of the sampled-data PID: Tustin's rule on the integrator and the filter.
 
@@ -1196,7 +1212,7 @@ class PIDPBC:
         return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
 
     def _sampled_exact(
-        self, q: Any, v: Any, xi: np.ndarray, T: float, memory: Any
+        self, q: ArrayLike, v: ArrayLike, xi: np.ndarray, T: float, memory: FloatArray | None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
         not depend on z1), the torque from a second call at the updated z1."""
@@ -1223,7 +1239,12 @@ class PIDPBC:
         return tau, new_xi, y_k
 
     def sampled_update_unchecked(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, period: float, memory: Any
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        period: float,
+        memory: FloatArray | None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`sampled_update` for arguments the engine guarantees (finite float64
         vectors of the right sizes): the hot path of a sampled-data run."""
@@ -1232,7 +1253,7 @@ class PIDPBC:
             return self.sampled_update(q, v, xi, period, memory)
         return fast(q, v, xi, float(period), memory)
 
-    def _sampled_law(self) -> Any:
+    def _sampled_law(self) -> _Tick | None:
         """A tick of the exact-derivative integrator form from one pass over the dynamics
         (``pin.crba``, Coriolis, gravity) and one compiled call (``sampled_tick_packed``)
         running the torque kernel twice: the first gives :math:`y_{d,k}` (independent of z1),
@@ -1264,7 +1285,7 @@ class PIDPBC:
         gravity = pin.computeGeneralizedGravity
 
         def law(
-            q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: Any
+            q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             qp, vp = (q, v) if inv is None else (q[inv], v[inv])
             Mu = crba(model, data, qp)
@@ -1404,7 +1425,7 @@ class PIDPBC:
         xi: np.ndarray,
         aux: np.ndarray | None = None,
         period: float = 0.0,
-    ) -> Any:
+    ) -> SignalBatch:
         """The recorded signals at the samples (rows) of one constant-set-point segment, each
         evaluated on request from one pass of Pinocchio calls a sample: ``torque()`` (the law
         of :meth:`control`), ``acceleration(force)`` of the model and ``values(names, tau)``
