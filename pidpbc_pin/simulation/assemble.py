@@ -3,13 +3,18 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from ..errors import PidPbcError
 from .closed_loop import ClosedLoop
 from .trajectory import DIAGNOSTICS, LAZY, Trajectory, limit_report
+
+if TYPE_CHECKING:
+    from ..protocols import FloatArray, IntArray
+    from .protocol import SignalBatchLike, SupportsDiagnostics, SupportsSignalBatch
 
 __all__ = ["assemble"]
 
@@ -30,11 +35,11 @@ class _Signals:
         self.t, self.q, self.v, self.xi = rec["t"], rec["q"], rec["v"], rec["xi"]
         self.seg, self.aux, self.held, self.w = rec["seg"], rec["aux"], rec["tau"], rec["w"]
         self._cmd: np.ndarray | None = None
-        self._batches: list[tuple[np.ndarray, Any]] | None = None
-        self._values: dict[str, Any] = {}
+        self._batches: list[tuple[IntArray, SignalBatchLike]] | None = None
+        self._values: dict[str, FloatArray | None] = {}
         self._dist: tuple[np.ndarray | None] | None = None
 
-    def batches(self) -> list[tuple[np.ndarray, Any]]:
+    def batches(self) -> list[tuple[IntArray, SignalBatchLike]]:
         """(rows, signal batch) of each segment; empty unless every controller has one."""
         if self._batches is None:
             self._batches = []
@@ -44,7 +49,7 @@ class _Signals:
                     rows = np.flatnonzero(self.seg == i)
                     if rows.size:
                         aux = None if self.aux is None else self.aux[rows]
-                        batch = c.signal_batch(
+                        batch = cast("SupportsSignalBatch", c).signal_batch(
                             self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
                         )
                         self._batches.append((rows, batch))
@@ -91,13 +96,13 @@ class _Signals:
         """The torque applied to the plant (the commanded one, clipped to the limits)."""
         if "tau" not in self._values:
             self._values["tau"] = self.loop.plant.saturate(self.commanded())
-        return self._values["tau"]
+        return cast("FloatArray", self._values["tau"])  # set above, never None
 
     def acceleration(self) -> np.ndarray:
         """qdd at every sample: the plant's forward dynamics under the applied torque (NaN
         where it is undefined); from the signal batches when the plant is the model."""
         if "qdd" in self._values:
-            return self._values["qdd"]
+            return cast("FloatArray", self._values["qdd"])  # set below, never None
         tau = self.applied()
         plant = self.loop.plant
         ok = np.all(np.isfinite(tau), axis=1)
@@ -117,7 +122,7 @@ class _Signals:
         self._values["qdd"] = qdd
         return qdd
 
-    def evaluate(self, part: str = "all") -> dict[str, Any]:
+    def evaluate(self, part: str = "all") -> dict[str, FloatArray | None]:
         """The deferred field ``part`` of :data:`LAZY` (with any computed alongside), or
         every one of them (``"all"``)."""
         names = LAZY if part == "all" else (part,)
@@ -132,7 +137,7 @@ class _Signals:
                 self._values.update(self.diagnostics(names if part == "all" else (name,)))
         return {name: self._values.get(name) for name in LAZY if name in self._values}
 
-    def diagnostics(self, names: Any) -> dict[str, Any]:
+    def diagnostics(self, names: Sequence[str]) -> dict[str, FloatArray | None]:
         """The diagnostics ``names`` (``None`` for a controller that gives none)."""
         names = [name for name in names if name in DIAGNOSTICS]
         batches = self.batches()
@@ -153,7 +158,7 @@ class _Signals:
             if rows.size == 0:
                 continue
             aux = None if self.aux is None else self.aux[rows]
-            values = c.diagnostics(
+            values = cast("SupportsDiagnostics", c).diagnostics(
                 self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux, self.loop.opts.period
             )
             parts.append((rows, values))
@@ -161,10 +166,12 @@ class _Signals:
         return {name: out.get(name) for name in DIAGNOSTICS}
 
 
-def _merge(N: int, parts: list[tuple[np.ndarray, dict[str, Any]]]) -> dict[str, Any]:
+def _merge(
+    N: int, parts: list[tuple[IntArray, Mapping[str, FloatArray | None]]]
+) -> dict[str, FloatArray | None]:
     """Per-segment values (rows, {name: array or None}) into arrays over all N samples (NaN
     where no segment gave a value; ``None`` where none did)."""
-    out: dict[str, Any] = {}
+    out: dict[str, FloatArray | None] = {}
     for rows, values in parts:
         for name, val in values.items():
             if name not in DIAGNOSTICS:
@@ -175,7 +182,7 @@ def _merge(N: int, parts: list[tuple[np.ndarray, dict[str, Any]]]) -> dict[str, 
             val = np.asarray(val, dtype=float)
             if out[name] is None:
                 out[name] = np.full((N,) + val.shape[1:], np.nan)
-            out[name][rows] = val
+            cast("FloatArray", out[name])[rows] = val  # made above
     return out
 
 

@@ -19,8 +19,9 @@ static form, so that the recorded H_d needs no quadrature per sample) and
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import numpy as np
 import pinocchio as pin
@@ -28,6 +29,39 @@ import pinocchio as pin
 from ..errors import GainError, PidPbcError
 from .options import Options, fmt
 from .plant import Plant
+
+if TYPE_CHECKING:
+    from ..protocols import FloatArray, IntArray
+    from ..robot import Robot
+    from .protocol import (
+        Controller,
+        SupportsAuxiliary,
+        SupportsDiagnostics,
+        SupportsModelField,
+        SupportsSetpoints,
+        SupportsStop,
+    )
+
+    #: ``control(q, v, xi) -> (tau, xi_dot)`` (or ``control_unchecked``)
+    _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
+    #: ``accel(t, q, v, tau) -> qdd``
+    _Accel = Callable[[float, FloatArray, FloatArray, FloatArray], FloatArray]
+    #: ``rhs(t, x) -> dx/dt`` and an event ``g(t, x)``
+    _Rhs = Callable[[float, FloatArray], FloatArray]
+    _Event = Callable[[float, FloatArray], float]
+
+    class Recorded(TypedDict):
+        """The arrays of :meth:`ClosedLoop.recorded`."""
+
+        t: FloatArray
+        q: FloatArray
+        v: FloatArray
+        xi: FloatArray
+        seg: IntArray
+        aux: FloatArray | None
+        w: FloatArray | None
+        tau: FloatArray | None
+
 
 __all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "finite"]
 
@@ -37,7 +71,7 @@ def finite(a: np.ndarray) -> bool:
     return math.isfinite(a.dot(a)) or bool(np.all(np.isfinite(a)))
 
 
-def _same_model(nominal: Any, plant: Any) -> bool:
+def _same_model(nominal: Robot, plant: Robot) -> bool:
     """The plant moves as the nominal model: the same Robot, or the same Pinocchio model
     (inertias, joints, gravity, damping: ``pin.Model.__eq__``) in the same coordinate order."""
     if plant is nominal:
@@ -147,7 +181,14 @@ class Records:
             new[: self.size] = old[: self.size]
             setattr(self, name, new)
 
-    def append(self, t: float, x: np.ndarray, seg: int, xi: Any = None, tau: Any = None) -> None:
+    def append(
+        self,
+        t: float,
+        x: np.ndarray,
+        seg: int,
+        xi: FloatArray | None = None,
+        tau: FloatArray | None = None,
+    ) -> None:
         """One sample: time, state (its first dim entries), segment, held xi and tau."""
         self._grow(1)
         j = self.size
@@ -207,9 +248,10 @@ class ClosedLoop:
         self.seg = 0
         self.held_xi = opts.xi0.copy()
         self.held_tau = np.zeros(self.m)
-        self.memory: Any = None  # the sampled-data controller's memory between ticks
-        self._law_of: Any = None  # the controller whose control call is cached in _law
-        self._law: Any = None
+        # the sampled-data controller's memory between ticks (its own, opaque to the engine)
+        self.memory: Any = None
+        self._law_of: Controller | None = None  # the controller whose call is cached in _law
+        self._law: _Law | None = None
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
         self.fused = self._fused_applies()
         self._init_stop(ctrl)
@@ -232,7 +274,7 @@ class ClosedLoop:
         return True
 
     # ------------------------------------------------------------------ stop condition
-    def _init_stop(self, ctrl: Any) -> None:
+    def _init_stop(self, ctrl: Controller) -> None:
         opts = self.opts
         margin = getattr(ctrl, "stop_margin", None)
         self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
@@ -248,13 +290,13 @@ class ClosedLoop:
     def stop_event(self, t: float, x: np.ndarray) -> float:
         """Relative stop margin minus ``det_threshold``: positive while the law is defined."""
         n = self.n
-        margin = self.ctrl.stop_margin(x[:n], x[n : 2 * n], self.xi_of(x))
+        margin = cast("SupportsStop", self.ctrl).stop_margin(x[:n], x[n : 2 * n], self.xi_of(x))
         return self.sign0 * float(margin) / self.scale0 - self.opts.det_threshold
 
     def norm_event(self, t: float, x: np.ndarray) -> float:
         return self.opts.max_state_norm - float(np.abs(x[: 2 * self.n]).max())
 
-    def events(self) -> list[Any]:
+    def events(self) -> list[_Event]:
         return [self.stop_event if self.watch else (lambda t, x: 1.0), self.norm_event]
 
     # ------------------------------------------------------------------ state
@@ -265,7 +307,7 @@ class ClosedLoop:
         if not self.sampled:
             x[self.i_xi : self.i_aux] = opts.xi0
         if self.n_aux:
-            aux0 = opts.ctrl.auxiliary_initial(opts.q0, opts.v0)
+            aux0 = cast("SupportsAuxiliary", opts.ctrl).auxiliary_initial(opts.q0, opts.v0)
             x[self.i_aux : self.i_w] = np.asarray(aux0, dtype=float).reshape(self.n_aux)
         return x
 
@@ -275,7 +317,9 @@ class ClosedLoop:
     def switch(self, seg: int, x: np.ndarray) -> None:
         """Set-point change to segment ``seg``: the controller state jumps (state_jump)."""
         old, new = self.ctrl, self.opts.controllers[seg]
-        xi = np.asarray(old.state_jump(new, self.xi_of(x).copy()), dtype=float).reshape(-1)
+        jump = cast("SupportsSetpoints", old).state_jump
+        xi = np.asarray(jump(cast("SupportsSetpoints", new), self.xi_of(x).copy()), dtype=float)
+        xi = xi.reshape(-1)
         if self.sampled:
             self.held_xi = xi
         else:
@@ -284,14 +328,14 @@ class ClosedLoop:
 
     # ------------------------------------------------------------------ controller
     def control(
-        self, c: Any, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray, xi: np.ndarray
-    ) -> tuple[np.ndarray | None, Any]:
+        self, c: Controller, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray, xi: np.ndarray
+    ) -> tuple[FloatArray | None, FloatArray | None]:
         """(tau, xi_dot); tau ``None``, flagged in the monitor, where the law is undefined."""
         try:
             if c is not self._law_of:
                 self._law_of = c
                 self._law = getattr(c, "control_unchecked", None) or c.control
-            tau, xidot = self._law(q, v, xi)
+            tau, xidot = cast("_Law", self._law)(q, v, xi)
         except GainError as exc:
             self.monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
             return None, None
@@ -305,7 +349,7 @@ class ClosedLoop:
             return None, None
         return tau, xidot
 
-    def continuous_rhs(self) -> Any:
+    def continuous_rhs(self) -> _Rhs:
         """dx/dt of the continuous closed loop as a closure: :meth:`rhs` with the lookups
         done once and no checks on the way (the hot loop of a run).
 
@@ -321,7 +365,8 @@ class ClosedLoop:
         monitor, loop, general = self.monitor, self, self.rhs
         accel = self.pinocchio_acceleration() or self.plant.acceleration
         has_state = self.k > 0
-        law: list[Any] = [None, None, 0]  # (controller, its control call, calls made)
+        # (controller, its control call, calls made): a cell of mixed slots
+        law: list[Any] = [None, None, 0]
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             q, v = x[:n], x[n:n2]
@@ -346,16 +391,17 @@ class ClosedLoop:
 
         return rhs
 
-    def _fused_rhs(self) -> Any:
+    def _fused_rhs(self) -> _Rhs:
         """:meth:`continuous_rhs` from the controller's ``model_field``: one call an
         evaluation, its result returned as it comes where it is valid."""
         monitor, loop, general = self.monitor, self, self.rhs
-        cur: list[Any] = [None, None]  # (controller, its field)
+        # (controller, its field): a cell of mixed slots
+        cur: list[Any] = [None, None]
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             c = loop.ctrl
             if c is not cur[0]:
-                cur[0], cur[1] = c, c.model_field()
+                cur[0], cur[1] = c, cast("SupportsModelField", c).model_field()
             try:
                 out, ok = cur[1](x)
             except (PidPbcError, np.linalg.LinAlgError):
@@ -367,7 +413,7 @@ class ClosedLoop:
 
         return rhs
 
-    def pinocchio_acceleration(self) -> Any:
+    def pinocchio_acceleration(self) -> _Accel | None:
         """``plant.acceleration`` as a closure over ``pin.aba`` for the plain plant (no
         damping, disturbance or limits; configuration = coordinates), the force set in
         Pinocchio's joint order directly; ``None`` otherwise."""
@@ -423,9 +469,11 @@ class ClosedLoop:
         else:
             out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
         if self.n_aux:
-            out[self.i_aux : self.i_w] = c.auxiliary_rate(q, v, xi, xidot)
+            out[self.i_aux : self.i_w] = cast("SupportsAuxiliary", c).auxiliary_rate(
+                q, v, xi, xidot
+            )
         if self.opts.record_dissipation:
-            out[self.i_w] = c.dissipation_rate(q, v, xi, xidot)
+            out[self.i_w] = cast("SupportsDiagnostics", c).dissipation_rate(q, v, xi, xidot)
         if not finite(out):
             self.monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
         return out
@@ -454,7 +502,7 @@ class ClosedLoop:
         """Keep the first ``len(ts)`` rows of :meth:`record_rows`, the states at ``ts``."""
         self.records.commit(ts, self.seg)
 
-    def recorded(self) -> dict[str, Any]:
+    def recorded(self) -> Recorded:
         """The records as arrays: t (N,), q, v (N, n), xi (N, k), seg (N,), aux (N, n_aux)
         or ``None``, w (N,) or ``None``, held tau (N, m) or ``None``; contiguous copies."""
         t, X, seg, xi_held, tau = self.records.arrays()

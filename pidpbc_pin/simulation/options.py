@@ -50,10 +50,10 @@ class Options:
     continuous controller.
     """
 
-    # Controllers (protocol.Controller); typed Any because the loop reads their optional
-    # members (stop_margin, diagnostics, state_jump...) where it has checked for them
-    ctrl: Any
-    controllers: tuple[Any, ...]
+    # Controllers of the protocol; the loop reads their optional members (stop_margin,
+    # diagnostics, state_jump...) through the Supports* protocols where it has checked for them
+    ctrl: Controller
+    controllers: tuple[Controller, ...]
     bounds: tuple[float, ...]
     q0: FloatArray
     v0: FloatArray

@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
+    from collections.abc import Mapping, Sequence
 
     from ..protocols import FloatArray
     from ..robot import Robot
@@ -195,10 +195,23 @@ class SupportsDiagnostics(Protocol):
         ...
 
     def dissipation_rate(
-        self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray
+        self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray | None
     ) -> float:
-        """The rate integrated by ``simulate(..., record_dissipation=True)``."""
+        """The rate integrated by ``simulate(..., record_dissipation=True)`` (``xi_dot``
+        ``None`` between the ticks of a sampled-data run)."""
         ...
+
+
+class SignalBatchLike(Protocol):
+    """What :meth:`SupportsSignalBatch.signal_batch` returns (see there for the meanings)."""
+
+    def torque(self) -> FloatArray: ...
+
+    def acceleration(self, force: FloatArray, extra: FloatArray | None) -> FloatArray: ...
+
+    def values(
+        self, names: Sequence[str], tau: FloatArray | None
+    ) -> Mapping[str, FloatArray | None]: ...
 
 
 @runtime_checkable
@@ -224,7 +237,7 @@ class SupportsSignalBatch(Protocol):
         xi: np.ndarray,
         aux: np.ndarray | None,
         period: float,
-    ) -> Any: ...
+    ) -> SignalBatchLike: ...
 
 
 @runtime_checkable
