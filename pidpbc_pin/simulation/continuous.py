@@ -14,11 +14,26 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict, cast
 
 import numpy as np
 
 from .closed_loop import ClosedLoop, Monitor, Stop
+
+if TYPE_CHECKING:
+    from scipy.integrate import DenseOutput, OdeSolver
+
+    class SolverOptions(TypedDict):
+        """What :func:`solver_options` gives :func:`integrate`."""
+
+        cls: type[OdeSolver]
+        method: str
+        rtol: float
+        atol: float
+        max_step: float
+        max_steps: int | None
+        budget: list[float]  # the steps left, shared by the segments of a run
+
 
 __all__ = ["integrate", "run_continuous", "solver_class"]
 
@@ -31,7 +46,7 @@ _EPS = np.finfo(float).eps
 _LEAN_DOP853 = True
 
 
-def solver_class(method: str) -> Any:
+def solver_class(method: str) -> type[OdeSolver]:
     """The scipy OdeSolver class of ``method`` (imported here: scipy.integrate is lazy).
 
     DOP853 is :class:`~pidpbc_pin.simulation.dop853.LeanDOP853` (the same steps as scipy's
@@ -49,7 +64,11 @@ def solver_class(method: str) -> Any:
 
 
 def _event_root(
-    ev: Callable[[float, np.ndarray], float], sol: Any, t_old: float, t_new: float, gb: float
+    ev: Callable[[float, np.ndarray], float],
+    sol: DenseOutput,
+    t_old: float,
+    t_new: float,
+    gb: float,
 ) -> float:
     from scipy.optimize import brentq
 
@@ -58,14 +77,16 @@ def _event_root(
     return float(brentq(lambda tt: ev(tt, sol(tt)), t_old, t_new, xtol=4 * _EPS, rtol=4 * _EPS))
 
 
-def _failed(solver: Any, msg: Any, monitor: Monitor) -> Stop:
+def _failed(solver: OdeSolver, msg: str | None, monitor: Monitor) -> Stop:
     y = np.array(solver.y, dtype=float)
     if monitor.recent(y.size) and monitor.bad_x is not None:
         return Stop(monitor.bad_status, monitor.bad_t, monitor.bad_x, monitor.bad_what, solver.t, y)
     return Stop("integration_failed", solver.t, y, str(msg))
 
 
-def _samples_at_stop(sol: Any, t_out: np.ndarray, k: int, t_stop: float, out: np.ndarray) -> int:
+def _samples_at_stop(
+    sol: DenseOutput, t_out: np.ndarray, k: int, t_stop: float, out: np.ndarray
+) -> int:
     """The samples of the stopping step up to ``t_stop`` from its interpolant ``sol``
     (one call for every sample, element-wise the same numbers as one call a sample)."""
     k_end = int(np.searchsorted(t_out, t_stop, side="right"))
@@ -75,8 +96,8 @@ def _samples_at_stop(sol: Any, t_out: np.ndarray, k: int, t_stop: float, out: np
 
 
 def _step_stop(
-    solver: Any, events: Sequence[Callable[[float, np.ndarray], float]], g_old: list[float]
-) -> tuple[list[float], float | None, int, Any]:
+    solver: OdeSolver, events: Sequence[Callable[[float, np.ndarray], float]], g_old: list[float]
+) -> tuple[list[float], float | None, int, DenseOutput | None]:
     """The events at the end of the accepted step: (their values, the first root of a sign
     change (+ to -) in the step or ``None``, which event, the step's interpolant or None)."""
     t_old, t_new, y_new = solver.t_old, solver.t, solver.y
@@ -100,7 +121,7 @@ def integrate(
     t_out: np.ndarray,
     out: np.ndarray,
     events: Sequence[Callable[[float, np.ndarray], float]],
-    opts: dict[str, Any],
+    opts: SolverOptions,
     first_step: float | None,
     progress: Callable[[float], None] | None,
     monitor: Monitor,
@@ -157,9 +178,10 @@ def integrate(
             )
             return stop, t_old, y_new, None, k_out
         g_new, t_stop, which, sol = _step_stop(solver, events, g_old)
-        if t_stop is not None:
-            k_out = _samples_at_stop(sol, t_out, k_out, t_stop, out)
-            x_stop = np.asarray(sol(t_stop), dtype=float)
+        if t_stop is not None:  # then the step's interpolant is made
+            dense = cast("DenseOutput", sol)
+            k_out = _samples_at_stop(dense, t_out, k_out, t_stop, out)
+            x_stop = np.asarray(dense(t_stop), dtype=float)
             return Stop(_EVENT_STATUS[which], t_stop, x_stop, ""), t_stop, x_stop, None, k_out
         if t_next <= t_new:
             # the dense output costs 3 more evaluations (DOP853): only for steps with samples
@@ -173,7 +195,7 @@ def integrate(
             return None, t_new, y_new.copy(), step, k_out
 
 
-def solver_options(loop: ClosedLoop) -> dict[str, Any]:
+def solver_options(loop: ClosedLoop) -> SolverOptions:
     o = loop.opts
     return {
         "cls": solver_class(o.method),
