@@ -19,7 +19,7 @@ disturbance [N] or [N m]. Velocity limits of the plant URDF are reported, never 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import pinocchio as pin
@@ -27,10 +27,19 @@ import pinocchio as pin
 from .. import _kernels
 from ..errors import ConfigurationError
 
+if TYPE_CHECKING:
+    from numpy.typing import ArrayLike
+
+    from ..protocols import FloatArray
+    from ..robot import Robot
+
+    #: A disturbance ``d(t)`` (m,) [N] or [N m]
+    _DisturbanceFunction = Callable[[float], ArrayLike]
+
 __all__ = ["Plant", "plant_options"]
 
 
-def _check_same_joints(nominal: Any, plant: Any) -> None:
+def _check_same_joints(nominal: Robot, plant: Robot) -> None:
     for name in ("n", "s", "m", "coordinate_names", "joint_kinds", "generalized_forward_dynamics"):
         if not hasattr(plant, name):
             raise ConfigurationError(
@@ -55,7 +64,7 @@ def _check_same_joints(nominal: Any, plant: Any) -> None:
         )
 
 
-def _disturbance(value: Any, m: int) -> Any:
+def _disturbance(value: object, m: int) -> FloatArray | _DisturbanceFunction | None:
     from .options import vector
 
     if value is None:
@@ -69,11 +78,11 @@ def _disturbance(value: Any, m: int) -> Any:
                 "or [N m]"
             ) from exc
         vector(d0, m, "disturbance(0.0)")
-        return value
-    return vector(np.atleast_1d(value), m, "disturbance")
+        return cast("_DisturbanceFunction", value)
+    return vector(np.atleast_1d(cast("ArrayLike", value)), m, "disturbance")  # vector checks
 
 
-def _noise(value: Any, n: int, period: float) -> np.ndarray | None:
+def _noise(value: object, n: int, period: float) -> np.ndarray | None:
     from .options import vector
 
     if value is None:
@@ -101,7 +110,7 @@ def _noise(value: Any, n: int, period: float) -> np.ndarray | None:
     return std
 
 
-def _torque_limits(value: Any, plant: Any) -> np.ndarray | None:
+def _torque_limits(value: object, plant: Robot) -> np.ndarray | None:
     if value is None:
         return None
     s, m = plant.s, plant.m
@@ -140,7 +149,7 @@ def _torque_limits(value: Any, plant: Any) -> np.ndarray | None:
     return arr.copy()
 
 
-def plant_options(nominal: Any, kw: dict[str, Any], period: float) -> dict[str, Any]:
+def plant_options(nominal: Robot, kw: dict[str, Any], period: float) -> dict[str, Any]:
     """Validated plant keywords of :func:`~pidpbc_pin.simulate` (see :class:`Plant`)."""
     plant = kw["plant"]
     if plant is None:
@@ -176,15 +185,23 @@ class Plant:
     """
 
     def __init__(
-        self, robot: Any, damping: bool, disturbance: Any, torque_limits: np.ndarray | None
+        self,
+        robot: Robot,
+        damping: bool,
+        disturbance: FloatArray | _DisturbanceFunction | None,
+        torque_limits: np.ndarray | None,
     ) -> None:
         self.robot = robot
         self.n, self.s, self.m = robot.n, robot.s, robot.m
         D = np.asarray(robot.damping_coefficients, dtype=float) if damping else None
         self.D = D if D is not None and np.any(D != 0.0) else None
         fun = callable(disturbance)
-        self.disturbance_constant = None if disturbance is None or fun else disturbance
-        self.disturbance_function: Callable[[float], Any] | None = disturbance if fun else None
+        self.disturbance_constant: FloatArray | None = (
+            None if disturbance is None or fun else cast("FloatArray", disturbance)
+        )
+        self.disturbance_function: _DisturbanceFunction | None = (
+            cast("_DisturbanceFunction", disturbance) if fun else None
+        )
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
         self._fd = robot.generalized_forward_dynamics
@@ -215,7 +232,7 @@ class Plant:
         if self.disturbance_constant is not None:
             gen[self.s :] += self.disturbance_constant
         elif self.disturbance_function is not None:
-            gen[self.s :] += self.disturbance(t)
+            gen[self.s :] += cast("FloatArray", self.disturbance(t))  # a function: not None
         force = gen if self.D is None else gen - self.D * v
         if not self.direct_aba:
             return self._fd(q, v, force)
