@@ -16,13 +16,17 @@ from __future__ import annotations
 import csv
 import math
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from ..errors import ConfigurationError
+
+if TYPE_CHECKING:
+    from ..protocols import FloatArray
+    from .protocol import Controller
 
 __all__ = ["DIAGNOSTICS", "LAZY", "STATUSES", "LimitReport", "Trajectory"]
 
@@ -60,7 +64,7 @@ class LimitReport:
         """Some column went beyond its limit at least once."""
         return self.count > 0
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> dict[str, list[float] | list[int] | int | str]:
         """JSON-serialisable summary."""
         return {
             "limits": [float(x) for x in self.limits],
@@ -167,7 +171,7 @@ class Trajectory:
     form: str = "integrator"
     nfev: int = 0
     wall_time: float = float("nan")
-    controller: Any = field(default=None, compare=False)
+    controller: Controller | None = field(default=None, compare=False)
     xi: np.ndarray | None = None
     tau_command: np.ndarray | None = None
     disturbance: np.ndarray | None = None
@@ -175,7 +179,9 @@ class Trajectory:
     velocity_limit: LimitReport | None = None
     plant_name: str = ""
     engine: str = "pinocchio"
-    _deferred: Callable[[str], dict[str, Any]] | None = field(default=None, compare=False)
+    _deferred: Callable[[str], Mapping[str, FloatArray | None]] | None = field(
+        default=None, compare=False
+    )
 
     _ARRAYS = (
         "t",
@@ -220,7 +226,7 @@ class Trajectory:
             for name in LAZY:  # read through __getattr__ until evaluated
                 self.__dict__.pop(name, None)
 
-    def __getattr__(self, name: str) -> Any:
+    def __getattr__(self, name: str) -> FloatArray | None:
         # only called when normal lookup fails: a deferred signal not yet evaluated
         d = object.__getattribute__(self, "__dict__")
         if name in LAZY and d.get("_deferred") is not None:
@@ -577,9 +583,11 @@ _NPZ_REQUIRED = (
 )
 
 
-def _check_npz_shapes(kw: dict[str, Any], fail: Callable[[str], Exception]) -> None:
+def _check_npz_shapes(
+    kw: Mapping[str, np.ndarray | None], fail: Callable[[str], Exception]
+) -> None:
     """Shapes of a loaded trajectory: t (N,), q, v, qdd, q_star (N, n), the rest (N, ...)."""
-    t, q = kw["t"], kw["q"]
+    t, q = cast("np.ndarray", kw["t"]), cast("np.ndarray", kw["q"])  # required members
     if t.ndim != 1 or q.ndim != 2 or q.shape[0] != t.shape[0]:
         raise fail(f"t has shape {t.shape} and q {q.shape}; expected (N,) and (N, n)")
     for name, arr in kw.items():
