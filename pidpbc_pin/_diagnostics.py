@@ -29,7 +29,8 @@ continuous integrator form) instead of a quadrature per sample.
 from __future__ import annotations
 
 import functools
-from typing import Any
+from collections.abc import Iterable
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
@@ -37,6 +38,10 @@ import pinocchio as pin
 from . import _kernels
 from .errors import PidPbcError
 from .robot import symmetrize_upper
+
+if TYPE_CHECKING:
+    from .controller import PIDPBC
+    from .robot import Robot
 
 __all__ = ["SignalBatch", "batch_numpy", "coupling_potentials", "pidpbc_diagnostics"]
 
@@ -131,7 +136,7 @@ class SignalBatch:
 
     def __init__(
         self,
-        ctrl: Any,
+        ctrl: PIDPBC,
         q: np.ndarray,
         v: np.ndarray,
         xi: np.ndarray,
@@ -166,7 +171,7 @@ class SignalBatch:
         model, data = robot.model, robot.data
         inv = robot.tangent_index
         if robot.has_continuous_joints:
-            QP: Any = [robot.configuration_unchecked(qk) for qk in self.q]
+            QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(qk) for qk in self.q]
         else:
             QP = self.q if inv is None else np.ascontiguousarray(self.q[:, inv])
         VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
@@ -294,7 +299,7 @@ class SignalBatch:
             qdd = qdd + _solve(symmetrize_upper(self._M)[:, idx][:, :, idx], extra)
         return qdd
 
-    def values(self, names: Any, tau: np.ndarray | None) -> dict[str, np.ndarray | None]:
+    def values(self, names: Iterable[str], tau: np.ndarray | None) -> dict[str, np.ndarray | None]:
         """The diagnostics ``names`` (a subset of :data:`NAMES`) at the samples; ``tau`` is
         the applied torque (N, m) (needed for ``u`` only)."""
         ctrl = self.ctrl
@@ -344,7 +349,7 @@ class SignalBatch:
         return {"H_d": H_d, "U": U}
 
 
-def _per_sample(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int) -> np.ndarray:
+def _per_sample(ctrl: PIDPBC, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int) -> np.ndarray:
     """``ctrl.control`` at every sample (N, m), NaN where it raises."""
     tau = np.empty((len(q), m))
     for k in range(len(q)):
@@ -355,7 +360,9 @@ def _per_sample(ctrl: Any, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int)
     return tau
 
 
-def _potentials(robot: Any, q: np.ndarray, actuated: bool) -> tuple[np.ndarray, np.ndarray | None]:
+def _potentials(
+    robot: Robot, q: np.ndarray, actuated: bool
+) -> tuple[np.ndarray, np.ndarray | None]:
     """V_u(q_u) = V(q_u, 0) - V(0, 0) (N,) and V_a(q_a) = V(0, q_a) - V(0, 0) (N,) or None."""
     N, n = q.shape
     s = robot.s
@@ -370,8 +377,8 @@ def _potentials(robot: Any, q: np.ndarray, actuated: bool) -> tuple[np.ndarray, 
         qa = q.copy()
         qa[:, :s] = 0.0
     if robot.has_continuous_joints:
-        QU: Any = [config(x) for x in qu]
-        QA: Any = None if qa is None else [config(x) for x in qa]
+        QU: list[np.ndarray] | np.ndarray = [config(x) for x in qu]
+        QA: list[np.ndarray] | np.ndarray | None = None if qa is None else [config(x) for x in qa]
     else:
         order = slice(None) if robot.tangent_index is None else robot.tangent_index
         QU = np.ascontiguousarray(qu[:, order])
@@ -392,7 +399,7 @@ def _potentials(robot: Any, q: np.ndarray, actuated: bool) -> tuple[np.ndarray, 
 
 
 def _coupling_potential(
-    ctrl: Any, q: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
+    ctrl: PIDPBC, q: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
 ) -> np.ndarray:
     """V_N(q_u) at the samples of one constant-set-point segment (N, m).
 
@@ -421,7 +428,7 @@ def _gauss_legendre_01(k: int) -> tuple[np.ndarray, np.ndarray]:
     return 0.5 * (x + 1.0), 0.5 * w
 
 
-def coupling_potentials(robot: Any, q_u: np.ndarray) -> np.ndarray:
+def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     """:meth:`Robot.coupling_potential` at N points q_u (N, s) at once: (N, m).
 
     The same line integral :math:`V_N(q_u) = \\int_0^1 m_{aa}^{-1} m_{au}(t q_u)\\, q_u\\, dt`
@@ -445,12 +452,12 @@ def coupling_potentials(robot: Any, q_u: np.ndarray) -> np.ndarray:
     m_aa = robot.mass_matrix(np.zeros(n))[s:, s:]
     rules = [_gauss_legendre_01(k) for k in COUPLING_NODES]
     ts = np.concatenate([t for t, _ in rules])
-    Q = np.zeros((ts.size, rows.size, n))
+    Q: np.ndarray = np.zeros((ts.size, rows.size, n))
     Q[:, :, :s] = ts[:, None, None] * qu[None]
     Q = Q.reshape(-1, n)
     model, data = robot.model, robot.data
     if robot.has_continuous_joints:
-        QP: Any = [robot.configuration_unchecked(x) for x in Q]
+        QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(x) for x in Q]
     else:
         inv = robot.tangent_index
         QP = Q if inv is None else np.ascontiguousarray(Q[:, inv])
@@ -474,13 +481,13 @@ def coupling_potentials(robot: Any, q_u: np.ndarray) -> np.ndarray:
 
 
 def pidpbc_diagnostics(
-    ctrl: Any,
+    ctrl: PIDPBC,
     q: np.ndarray,
     v: np.ndarray,
     xi: np.ndarray,
     tau: np.ndarray,
     aux: np.ndarray | None,
     period: float = 0.0,
-) -> dict[str, Any]:
+) -> dict[str, np.ndarray | None]:
     """z1, z2, u, y_d, K, det_K, H_d, U of the PID-PBC ``ctrl`` at the samples (rows)."""
     return SignalBatch(ctrl, q, v, xi, aux, period).values(NAMES, tau)
