@@ -256,18 +256,33 @@ def _gain_system(Y, X, Xdot_v, yd, z1, s, ke, ka, ku, KP, KI, KD):
 
 
 @_inline
-def _torque_from_terms(M, C, grad_V, v, z1, s, ke, ka, ku, KP, KI, KD, cancel):
-    """(tau, det K, y_d) and the LU factors of M, from M, C, grad V in the paper's order."""
-    m = M.shape[0] - s
+def _law_terms(M, C, grad_V, v, s, ka, ku, cancel):
+    """What the law needs besides z1: [Y_G | qdd_0] = M^-1 [G | r], X, Xdot qdot_u, y_d
+    (which does not depend on z1) and the LU factors of M."""
     R = _drift_columns(C, grad_V, v, s, cancel)
     lu, piv, detM = _lu_factor(M)
     Y = _lu_apply_inplace(lu, piv, detM, R)
     X, Xdot_v, yd = _coupling(M, C, v, s, ka, ku)
+    return Y, X, Xdot_v, yd, lu, piv, detM
+
+
+@_inline
+def _law_solve(Y, X, Xdot_v, yd, grad_V, z1, s, ke, ka, ku, KP, KI, KD, cancel):
+    """(tau, det K) of K u = -K_P y_d - K_I z1 - S at the integrator state z1."""
+    m = X.shape[0]
     K, rhs = _gain_system(Y, X, Xdot_v, yd, z1, s, ke, ka, ku, KP, KI, KD)
     sol, detK = _lu_solve_inplace(K, rhs)
     u = np.empty(m)
     for i in range(m):
         u[i] = sol[i, 0] + (grad_V[s + i] if cancel else 0.0)
+    return u, detK
+
+
+@_inline
+def _torque_from_terms(M, C, grad_V, v, z1, s, ke, ka, ku, KP, KI, KD, cancel):
+    """(tau, det K, y_d) and the LU factors of M, from M, C, grad V in the paper's order."""
+    Y, X, Xdot_v, yd, lu, piv, detM = _law_terms(M, C, grad_V, v, s, ka, ku, cancel)
+    u, detK = _law_solve(Y, X, Xdot_v, yd, grad_V, z1, s, ke, ka, ku, KP, KI, KD, cancel)
     return u, detK, yd, lu, piv, detM
 
 
@@ -451,10 +466,16 @@ def _sampled_tick_packed(
     call: y_{d,k} from the torque kernel at z_{k-1} (y_d does not depend on z1), Tustin's
     update z_k = z_{k-1} + T/2 (y_{d,k-1} + y_{d,k}) in the arithmetic of ``PIDPBC.tustin``
     (``half_T`` = 0.5 T), and the torque at z_k. Returns (tau, det K, z_k, y_{d,k}): those of
-    two kernel calls around ``PIDPBC.tustin``, bit for bit, at one call's dispatch cost."""
-    _, _, y = _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z_prev, params, gains)
+    two kernel calls around ``PIDPBC.tustin``, bit for bit, at one call's dispatch cost and
+    one pass of the law (only its right side -K_I z1 changes between the two)."""
+    s = int(params[0])
+    cancel = params[1] != 0.0
+    ke, ka, ku = params[2], params[3], params[4]
+    KP, KI, KD = gains[0], gains[1], gains[2]
+    M, C, grad_V = _paper_terms(M_upper, Cp, g_pin, spring_grad, idx)
+    Y, X, Xdot_v, y, _, _, _ = _law_terms(M, C, grad_V, v, s, ka, ku, cancel)
     z = z_prev + half_T * (y_prev + y)
-    tau, detK, _ = _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z, params, gains)
+    tau, detK = _law_solve(Y, X, Xdot_v, y, grad_V, z, s, ke, ka, ku, KP, KI, KD, cancel)
     return tau, detK, z, y
 
 
@@ -469,12 +490,16 @@ def _held_tick_packed(
     """The anti-windup of ``DiscretePIDPBC`` on a held integrator in one call: the torque at
     the held z_{k-1}, Tustin's z_k = z_{k-1} + T/2 (y_{d,k-1} + y_{d,k}) and the torque at
     z_k, in the arithmetic of :func:`_sampled_tick_packed` (bit for bit). Returns
-    (tau at z_{k-1}, z_k, tau at z_k)."""
-    tau_held, _, y = _torque_exact_packed(
-        M_upper, Cp, g_pin, spring_grad, idx, v, z_prev, params, gains
-    )
+    (tau at z_{k-1}, z_k, tau at z_k): one pass of the law, solved at the two z."""
+    s = int(params[0])
+    cancel = params[1] != 0.0
+    ke, ka, ku = params[2], params[3], params[4]
+    KP, KI, KD = gains[0], gains[1], gains[2]
+    M, C, grad_V = _paper_terms(M_upper, Cp, g_pin, spring_grad, idx)
+    Y, X, Xdot_v, y, _, _, _ = _law_terms(M, C, grad_V, v, s, ka, ku, cancel)
+    tau_held, _ = _law_solve(Y, X, Xdot_v, y, grad_V, z_prev, s, ke, ka, ku, KP, KI, KD, cancel)
     z = z_prev + half_T * (y_prev + y)
-    tau, _, _ = _torque_exact_packed(M_upper, Cp, g_pin, spring_grad, idx, v, z, params, gains)
+    tau, _ = _law_solve(Y, X, Xdot_v, y, grad_V, z, s, ke, ka, ku, KP, KI, KD, cancel)
     return tau_held, z, tau
 
 
