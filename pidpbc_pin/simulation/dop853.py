@@ -52,7 +52,7 @@ import numpy as np
 from scipy.integrate import DOP853
 from scipy.integrate._ivp.rk import MAX_FACTOR, MIN_FACTOR, SAFETY, Dop853DenseOutput
 
-from .._kernels_numba import _njit
+from .._kernels_numba import _inline, _njit
 
 __all__ = ["LeanDOP853", "LeanDop853DenseOutput"]
 
@@ -90,23 +90,29 @@ def _dense_coefficients(F, DK, h, y_old, y, f_old, f):  # pragma: no cover - com
             F[3 + r, i] = h * DK[r, i]
 
 
+@_inline
+def _interpolant(F, y_old, x, i):  # pragma: no cover - compiled
+    """Component i of the interpolant at x = (t - t_old) / h (scipy's nested form)."""
+    p = F.shape[0]
+    acc = 0.0
+    for r in range(p):
+        acc += F[p - 1 - r, i]
+        if r % 2 == 0:
+            acc *= x
+        else:
+            acc *= 1 - x
+    return acc + y_old[i]
+
+
 @_njit
 def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
     """The interpolant at the times ts, as an (n, len(ts)) array (scipy's nested form)."""
     n = y_old.shape[0]
-    p = F.shape[0]
     out = np.empty((n, ts.shape[0]))
     for k in range(ts.shape[0]):
         x = (ts[k] - t_old) / h
         for i in range(n):
-            acc = 0.0
-            for r in range(p):
-                acc += F[p - 1 - r, i]
-                if r % 2 == 0:
-                    acc *= x
-                else:
-                    acc *= 1 - x
-            out[i, k] = acc + y_old[i]
+            out[i, k] = _interpolant(F, y_old, x, i)
     return out
 
 
@@ -115,26 +121,12 @@ def _dense_fill(F, DK, h, y_old, y, f_old, f, t_old, t_out, k, t_hi, out):  # pr
     """The coefficients F of the step's interpolant (as :func:`_dense_coefficients`) and its
     values (as :func:`_dense_values`) at t_out[k], t_out[k + 1], ... up to t_hi, written to
     the rows out[k], out[k + 1], ...; returns the index after the last row written."""
+    _dense_coefficients(F, DK, h, y_old, y, f_old, f)
     n = y.shape[0]
-    for i in range(n):
-        dy = y[i] - y_old[i]
-        F[0, i] = dy
-        F[1, i] = h * f_old[i] - dy
-        F[2, i] = 2 * dy - h * (f[i] + f_old[i])
-        for r in range(DK.shape[0]):
-            F[3 + r, i] = h * DK[r, i]
-    p = F.shape[0]
     while k < t_out.shape[0] and t_out[k] <= t_hi:
         x = (t_out[k] - t_old) / h  # h = t - t_old, scipy's DenseOutput.h
         for i in range(n):
-            acc = 0.0
-            for r in range(p):
-                acc += F[p - 1 - r, i]
-                if r % 2 == 0:
-                    acc *= x
-                else:
-                    acc *= 1 - x
-            out[k, i] = acc + y_old[i]
+            out[k, i] = _interpolant(F, y_old, x, i)
         k += 1
     return k
 
