@@ -38,7 +38,7 @@ import pidpbc_pin as pp
 from pidpbc_pin.simulation import continuous
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_engine import ATOL, DIAGNOSTICS, GAINS, Q0, RTOL, SETPOINTS, T_FINAL  # noqa: E402
+from bench_engine import ATOL, DIAGNOSTICS, Q0, RTOL, SCENARIO, SETPOINTS, T_FINAL  # noqa: E402
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
@@ -190,7 +190,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if _kernels.torque_exact_compiled is None:
         print("Numba is not installed: LeanDOP853 and the bare loop need it; skipped")
         return 0
-    ctrl = pp.PIDPBC(pp.load_model("cart_pendulum_incline"), GAINS, np.zeros(2))
+    ctrl = SCENARIO.controller()
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     best: dict[tuple[str, bool], float] = {}
     out: dict[Any, Any] = {}
