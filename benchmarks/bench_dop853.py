@@ -38,7 +38,16 @@ import pidpbc_pin as pp
 from pidpbc_pin.simulation import continuous
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_engine import ATOL, DIAGNOSTICS, Q0, RTOL, SCENARIO, SETPOINTS, T_FINAL  # noqa: E402
+from bench_engine import (  # noqa: E402
+    ATOL,
+    DIAGNOSTICS,
+    Q0,
+    RTOL,
+    SCENARIO,
+    SETPOINTS,
+    T_FINAL,
+    bare_run,
+)
 
 
 def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
@@ -51,44 +60,7 @@ def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
 
 def _bare(ctrl: pp.PIDPBC, method: Any) -> Callable[[], tuple[np.ndarray, int]]:
     """bench_engine's bare loop (the four Pinocchio calls and the kernel) with ``method``."""
-    from scipy.integrate import solve_ivp
-
-    from pidpbc_pin import _kernels
-
-    kernel = _kernels.torque_exact_compiled
-    robot = ctrl.robot
-    model, data, n, s, idx = robot.model, robot.data, robot.n, robot.s, robot._idx
-    spring, gen, count = np.zeros(n), np.zeros(n), [0]
-    c2 = ctrl.with_setpoint(np.array([0.0, -0.3]))
-
-    def rhs_of(c: pp.PIDPBC) -> Callable[[float, np.ndarray], np.ndarray]:
-        params, gains = c._kparams, c._kgains
-
-        def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            count[0] += 1
-            q, v, z1 = x[:n], x[n : 2 * n], x[2 * n :]
-            Mu = pin.crba(model, data, q)
-            C = pin.computeCoriolisMatrix(model, data, q, v)
-            g = pin.computeGeneralizedGravity(model, data, q)
-            tau, _, yd = kernel(Mu, C, g, spring, idx, v[idx], z1, params, gains)
-            gen[idx[s:]] = tau
-            return np.concatenate([v, pin.aba(model, data, q, v, gen), yd])
-
-        return rhs
-
-    def run() -> tuple[np.ndarray, int]:
-        count[0] = 0
-        x0 = np.zeros(2 * n + robot.m)
-        x0[idx] = Q0
-        x0[2 * n :] = ctrl.initial_integrator(Q0)
-        kw = {"method": method, "rtol": RTOL, "atol": ATOL}
-        a = solve_ivp(rhs_of(ctrl), (0.0, 5.0), x0, **kw)
-        x1 = a.y[:, -1].copy()
-        x1[2 * n :] = ctrl.state_jump(c2, x1[2 * n :])
-        b = solve_ivp(rhs_of(c2), (5.0, T_FINAL), x1, **kw)
-        return b.y[:, -1], count[0]
-
-    return run
+    return lambda: bare_run(ctrl, method)
 
 
 def _linear_ode(cls: Any, dense: bool) -> tuple[int, int]:

@@ -33,6 +33,7 @@ import argparse
 import math
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -50,50 +51,60 @@ DIAGNOSTICS = ("tau", "u", "y_d", "K", "det_K", "H_d", "U", "qdd")
 AIM_DIAGNOSTICS, AIM_ENGINE = 1.3, 1.3
 
 
-def _bare_solve_ivp(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
-    """The same closed loop with solve_ivp: the torque kernel and pin.aba, no engine.
+def bare_rhs(
+    c: pp.PIDPBC, count: list[int] | None = None
+) -> Callable[[float, np.ndarray], np.ndarray]:
+    """The bare closed-loop vector field of ``c``: the torque kernel and ``pin.aba``, no engine.
 
-    The state is kept in Pinocchio's joint order (the paper's order is a permutation of it),
-    so the vector field does nothing but the four Pinocchio calls and the kernel.
+    The state x = (q, qdot, z1) is kept in Pinocchio's joint order (the paper's order is a
+    permutation of it), so the field does nothing but the four Pinocchio calls
+    (``pin.crba``, ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity``,
+    ``pin.aba``), the compiled torque kernel and one ``np.concatenate``; ``count[0]`` (if
+    given) counts the evaluations. The benchmarks' common reference (bench_field,
+    bench_dop853 take it from here).
     """
-    from scipy.integrate import solve_ivp
-
     from pidpbc_pin import _kernels
 
     kernel = _kernels.torque_exact_compiled
-    robot = ctrl.robot
-    model, data = robot.model, robot.data
-    n, s = robot.n, robot.s
+    robot = c.robot
+    model, data, n, s = robot.model, robot.data, robot.n, robot.s
     idx = robot.velocity_index
-    spring = np.zeros(n)
+    spring, gen = np.zeros(n), np.zeros(n)
+    params, gains = c.kernel_parameters
+    counter = [0] if count is None else count
+
+    def rhs(t: float, x: np.ndarray) -> np.ndarray:
+        counter[0] += 1
+        q, v, z1 = x[:n], x[n : 2 * n], x[2 * n :]
+        Mu = pin.crba(model, data, q)
+        C = pin.computeCoriolisMatrix(model, data, q, v)
+        g = pin.computeGeneralizedGravity(model, data, q)
+        tau, _, yd = kernel(Mu, C, g, spring, idx, v[idx], z1, params, gains)
+        gen[idx[s:]] = tau
+        qdd = pin.aba(model, data, q, v, gen)
+        return np.concatenate([v, qdd, yd])
+
+    return rhs
+
+
+def bare_run(ctrl: pp.PIDPBC, method: object = "DOP853") -> tuple[np.ndarray, int]:
+    """The Sec. 6.2 run by ``solve_ivp(method=...)`` over :func:`bare_rhs`, the same two
+    segments and jump of z1 as ``simulate``: (final (q, qdot) in the paper's order, nfev)."""
+    from scipy.integrate import solve_ivp
+
+    robot = ctrl.robot
+    n, idx = robot.n, robot.velocity_index
     ((t_switch, q_switch),) = SETPOINTS
     c2 = ctrl.with_setpoint(q_switch)
-    gen = np.zeros(n)
     count = [0]
-
-    def rhs_of(c: pp.PIDPBC) -> Callable[[float, np.ndarray], np.ndarray]:
-        params, gains = c.kernel_parameters
-
-        def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            count[0] += 1
-            q, v, z1 = x[:n], x[n : 2 * n], x[2 * n :]
-            Mu = pin.crba(model, data, q)
-            C = pin.computeCoriolisMatrix(model, data, q, v)
-            g = pin.computeGeneralizedGravity(model, data, q)
-            tau, _, yd = kernel(Mu, C, g, spring, idx, v[idx], z1, params, gains)
-            gen[idx[s:]] = tau
-            qdd = pin.aba(model, data, q, v, gen)
-            return np.concatenate([v, qdd, yd])
-
-        return rhs
-
     x0 = np.zeros(2 * n + robot.m)
     x0[idx] = Q0
     x0[2 * n :] = ctrl.initial_integrator(Q0)
-    a = solve_ivp(rhs_of(ctrl), (0.0, t_switch), x0, method="DOP853", rtol=RTOL, atol=ATOL)
+    kw: dict[str, Any] = {"method": method, "rtol": RTOL, "atol": ATOL}
+    a = solve_ivp(bare_rhs(ctrl, count), (0.0, t_switch), x0, **kw)
     x1 = a.y[:, -1].copy()
     x1[2 * n :] = ctrl.state_jump(c2, x1[2 * n :])
-    b = solve_ivp(rhs_of(c2), (t_switch, T_FINAL), x1, method="DOP853", rtol=RTOL, atol=ATOL)
+    b = solve_ivp(bare_rhs(c2, count), (t_switch, T_FINAL), x1, **kw)
     xf = b.y[:, -1]
     return np.concatenate([xf[:n][idx], xf[n : 2 * n][idx]]), count[0]
 
@@ -146,7 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     run(2)  # warm up (Numba cache, imports)
     pp.simulate(ctrl, Q0, t_final=0.01, control_period=1e-3)  # and the sampled-data kernels
-    _bare_solve_ivp(ctrl)
+    bare_run(ctrl)
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     # interleaved rounds, the minimum of each kept: every measure sees the same machine load
     best = {"2": math.inf, "lazy": math.inf, "read": math.inf, "bare": math.inf}
@@ -156,7 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             ("2", lambda: run(2)),
             ("lazy", lambda: run(1001)),
             ("read", run_and_read),
-            ("bare", lambda: _bare_solve_ivp(ctrl)),
+            ("bare", lambda: bare_run(ctrl)),
         ):
             dt, res = best_run(fn, 1)
             if dt < best[key]:

@@ -31,19 +31,21 @@ from __future__ import annotations
 import argparse
 import inspect
 import math
+import sys
 import time
 import timeit
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 import pidpbc_pin as pp
-from pidpbc_pin import _kernels
 from pidpbc_pin.simulation import closed_loop, options
 from pidpbc_pin.simulation.engine import simulate
 
-Q0 = np.array([math.radians(20.0), -0.6])
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_engine import Q0, bare_rhs  # noqa: E402
 
 
 def _engine_field(ctrl: pp.PIDPBC, fused: bool) -> Callable[[float, np.ndarray], np.ndarray]:
@@ -58,28 +60,6 @@ def _engine_field(ctrl: pp.PIDPBC, fused: bool) -> Callable[[float, np.ndarray],
     loop = closed_loop.ClosedLoop(options.make_options(ctrl, Q0, None, 1.0, (), kw))
     assert loop.fused == fused
     return loop.continuous_rhs()
-
-
-def _bare_field(ctrl: pp.PIDPBC) -> Callable[[float, np.ndarray], np.ndarray]:
-    """bench_engine's bare vector field (state in Pinocchio's order)."""
-    kernel = _kernels.torque_exact_compiled
-    robot = ctrl.robot
-    model, data, n, s = robot.model, robot.data, robot.n, robot.s
-    idx = robot.velocity_index
-    params, gains = ctrl.kernel_parameters
-    spring, gen = np.zeros(n), np.zeros(n)
-
-    def rhs(t: float, x: np.ndarray) -> np.ndarray:
-        q, v, z1 = x[:n], x[n : 2 * n], x[2 * n :]
-        Mu = pin.crba(model, data, q)
-        C = pin.computeCoriolisMatrix(model, data, q, v)
-        g = pin.computeGeneralizedGravity(model, data, q)
-        tau, _, yd = kernel(Mu, C, g, spring, idx, v[idx], z1, params, gains)
-        gen[idx[s:]] = tau
-        qdd = pin.aba(model, data, q, v, gen)
-        return np.concatenate([v, qdd, yd])
-
-    return rhs
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -98,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     xp = x.copy()  # the bare loop's state, in Pinocchio's order
     xp[:n], xp[n : 2 * n] = x[:n][inv], x[n : 2 * n][inv]
     qp, vp, f = xp[:n], xp[n : 2 * n], np.zeros(n)
-    fused, unfused, bare = _engine_field(ctrl, True), _engine_field(ctrl, False), _bare_field(ctrl)
+    fused, unfused, bare = _engine_field(ctrl, True), _engine_field(ctrl, False), bare_rhs(ctrl)
 
     def three() -> None:
         pin.crba(model, data, qp)
