@@ -46,9 +46,12 @@ __all__ = [
     "closed_loop_field_compiled",
     "drift_numpy",
     "gain_numpy",
+    "lqr_field_compiled",
+    "lqr_torque_compiled",
     "model_acceleration_compiled",
     "pack",
     "pack_field",
+    "pack_lqr",
     "torque_exact_compiled",
     "torque_exact_numpy",
 ]
@@ -59,14 +62,20 @@ __all__ = [
 # det K, y_d); closed_loop_field_compiled (M_upper, C, g, x, pack) -> (dx/dt, ok), the fused
 # vector field of the closed loop on the model (pack from pack_field); and
 # model_acceleration_compiled (M_upper, C, g, spring_grad, idx, v, tau, s) -> qdd, the
-# model's forward dynamics by LU of M (the arithmetic of the fused field).
+# model's forward dynamics by LU of M (the arithmetic of the fused field); for the LQR
+# baseline, lqr_torque_compiled (x, pack) -> tau and lqr_field_compiled (M_upper, C, g, x,
+# pack) -> (dx/dt, ok), pack from pack_lqr.
 HAVE_NUMBA: bool
 torque_exact_compiled: Callable[..., tuple[np.ndarray, float, np.ndarray]] | None
 closed_loop_field_compiled: Callable[..., tuple[np.ndarray, bool]] | None
 model_acceleration_compiled: Callable[..., np.ndarray] | None
+lqr_torque_compiled: Callable[..., np.ndarray] | None
+lqr_field_compiled: Callable[..., tuple[np.ndarray, bool]] | None
 _COMPILED = (
     "HAVE_NUMBA",
     "closed_loop_field_compiled",
+    "lqr_field_compiled",
+    "lqr_torque_compiled",
     "model_acceleration_compiled",
     "torque_exact_compiled",
 )
@@ -160,6 +169,7 @@ def _load_compiled() -> None:
     """
     global HAVE_NUMBA, torque_exact_compiled, closed_loop_field_compiled
     global model_acceleration_compiled
+    global lqr_torque_compiled, lqr_field_compiled
     try:
         from . import _kernels_numba
     except (ImportError, OSError) as exc:  # numba missing or broken
@@ -174,10 +184,13 @@ def _load_compiled() -> None:
         )
         HAVE_NUMBA, torque_exact_compiled = False, None
         closed_loop_field_compiled = model_acceleration_compiled = None
+        lqr_torque_compiled = lqr_field_compiled = None
     else:
         HAVE_NUMBA, torque_exact_compiled = True, _kernels_numba.torque_exact_packed
         closed_loop_field_compiled = _kernels_numba.closed_loop_field
         model_acceleration_compiled = _kernels_numba.model_acceleration
+        lqr_torque_compiled = _kernels_numba.lqr_torque_packed
+        lqr_field_compiled = _kernels_numba.lqr_field
 
 
 def __getattr__(name: str) -> Any:
@@ -232,4 +245,16 @@ def pack_field(
     parts = [np.array(head, dtype=float)]
     parts += [np.ascontiguousarray(g, dtype=float).reshape(-1) for g in (KP, KI, KD)]
     parts += [np.asarray(idx, dtype=float), np.zeros(n + 1)]
+    return np.concatenate(parts)
+
+
+def pack_lqr(
+    s: int, idx: np.ndarray, tau_star: np.ndarray, q_star: np.ndarray, K: np.ndarray
+) -> np.ndarray:
+    """The one parameter array of ``lqr_torque_compiled`` and ``lqr_field_compiled``:
+    ``[s, idx (n), tau* (m), q* (n), K (m, 2n) row by row]`` (``idx``: the Pinocchio index
+    of each coordinate, :attr:`~pidpbc_pin.Robot.velocity_index`)."""
+    head = np.array([float(s)])
+    parts = [head, np.asarray(idx, dtype=float), np.asarray(tau_star, dtype=float)]
+    parts += [np.asarray(q_star, dtype=float), np.ascontiguousarray(K, dtype=float).reshape(-1)]
     return np.concatenate(parts)

@@ -20,6 +20,8 @@ import numpy as np
 
 __all__ = [
     "closed_loop_field",
+    "lqr_field",
+    "lqr_torque_packed",
     "model_acceleration",
     "rk4_finish",
     "rk4_gather",
@@ -504,3 +506,64 @@ def _held_tick_packed(
 
 
 held_tick_packed = _held_tick_packed
+
+
+# ---------------------------------------------------------------------- the LQR baseline
+# pack (pidpbc_pin._kernels.pack_lqr): [s, idx (n), tau* (m), q* (n), K (m x 2n, row by row)]
+
+
+@_inline
+def _lqr_law(x, pack, n, m):
+    """tau = tau* - K (x - x*), x* = (q*, 0): the law of ``pidpbc_pin.LQR``, each row of
+    K (x - x*) summed left to right over (q - q*, qdot)."""
+    at_tau = 1 + n
+    at_q = at_tau + m
+    at_k = at_q + n
+    tau = np.empty(m)
+    for i in range(m):
+        row = at_k + i * 2 * n
+        acc = 0.0
+        for j in range(n):
+            acc += pack[row + j] * (x[j] - pack[at_q + j])
+        for j in range(n):
+            acc += pack[row + n + j] * x[n + j]
+        tau[i] = pack[at_tau + i] - acc
+    return tau
+
+
+@_njit
+def _lqr_torque_packed(x, pack):
+    """The LQR's torque (m,) at x = (q, qdot) (2n,) in the paper's order."""
+    n = x.shape[0] // 2
+    return _lqr_law(x, pack, n, n - int(pack[0]))
+
+
+@_njit
+def _lqr_field(M_upper, Cp, g_pin, x, pack):
+    """dx/dt = (qdot, qdd) of the LQR closed loop on its own model, x = (q, qdot) (2n,).
+
+    tau from :func:`_lqr_law` (the arithmetic of :func:`_lqr_torque_packed`), then qdd =
+    M^-1 (G tau - C qdot - grad V) by :func:`_model_acceleration` on crba's M, C and gravity
+    (Pinocchio's order, no springs). Returns (dx, ok), ok: every entry of dx finite.
+    """
+    n = M_upper.shape[0]
+    s = int(pack[0])
+    idx = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        idx[i] = int(pack[1 + i])
+    tau = _lqr_law(x, pack, n, n - s)
+    qdd = _model_acceleration(M_upper, Cp, g_pin, np.zeros(n), idx, x[n : 2 * n], tau, s)
+    out = np.empty(2 * n)
+    ok = True
+    for i in range(n):
+        out[i] = x[n + i]
+        out[n + i] = qdd[i]
+        if not (abs(out[i]) < np.inf and abs(qdd[i]) < np.inf):  # also catches NaN
+            ok = False
+    return out, ok
+
+
+#: x = (q, qdot), pack -> tau (m,), the LQR's law (pack from pidpbc_pin._kernels.pack_lqr)
+lqr_torque_packed = _lqr_torque_packed
+#: M, C, g (Pinocchio's), x, pack -> (dx/dt, ok), the LQR's closed loop on its model
+lqr_field = _lqr_field

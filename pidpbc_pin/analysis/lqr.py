@@ -25,15 +25,33 @@ function of the nonlinear closed loop near q*.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
+import pinocchio as pin
 import scipy.linalg
 from numpy.typing import ArrayLike
 
+from .. import _kernels
 from ..errors import ConfigurationError, GainError, UnstabilisableError
 from ..robot import Robot
 from .linearize import Linearization, linearize
 
+if TYPE_CHECKING:
+    from ..protocols import FloatArray
+
 __all__ = ["LQR", "UnstabilisableError", "bryson_weights"]
+
+#: ``field(x) -> (dx/dt, ok)`` of :meth:`LQR.model_field`
+_Field = Callable[[np.ndarray], tuple[np.ndarray, bool]]
+#: the controller state rate of a static feedback (read-only, shared)
+_NO_STATE = np.zeros(0)
+_NO_STATE.setflags(write=False)
+#: the members that hold the LQR's law: a subclass overriding one keeps its own everywhere
+_LAW_MEMBERS = ("control", "torque", "error")
+#: caches rebuilt after unpickling (a closure over Pinocchio's data cannot be pickled)
+_CACHES = ("_field", "_pack", "_plain")
 
 #: Relative threshold under which the smallest singular value of a PBH matrix counts as 0.
 RANK_TOLERANCE = 1e-9
@@ -175,9 +193,10 @@ class LQR:
         linearization: the plant's :class:`~pidpbc_pin.analysis.linearize.Linearization`.
 
     The engine's controller protocol: ``state_size`` 0, ``initial_state`` and ``control``
-    (tau, empty), and set-point changes through :meth:`with_setpoint` (a new CARE at the
-    new equilibrium). Angles of continuous joints enter x - x* unwrapped, as everywhere in
-    the library's minimal coordinates.
+    (tau, empty), set-point changes through :meth:`with_setpoint` (a new CARE at the
+    new equilibrium), ``control_unchecked`` for the hot loop and :meth:`model_field`, the
+    closed loop on the model in one compiled call. Angles of continuous joints enter x - x*
+    unwrapped, as everywhere in the library's minimal coordinates.
 
     Raises:
         EquilibriumError: q* is not an equilibrium of the plant for any torque.
@@ -221,6 +240,13 @@ class LQR:
         self.P, self.K = P, K
         self._x_star = lin.x_star
 
+    def __getstate__(self) -> dict[str, object]:
+        # the compiled-law caches (a closure over the robot's data) are rebuilt on first use
+        state = dict(self.__dict__)
+        for key in _CACHES:
+            state.pop(key, None)
+        return state
+
     def __repr__(self) -> str:
         return (
             f"LQR({self.robot.name!r}, q_star={np.array2string(self.q_star, precision=4)}, "
@@ -243,6 +269,18 @@ class LQR:
         """(tau (m,) [N] or [N m], empty state rate): the engine's controller protocol."""
         return self.torque(q, v), np.zeros(0)
 
+    def control_unchecked(
+        self, q: FloatArray, v: FloatArray, xi: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`control` without the argument checks, for the engine's hot loop: q, v
+        finite float64 vectors (n,). The same numbers as :meth:`control`, bit for bit (the
+        compiled law, or :meth:`control` itself without Numba or in a subclass that
+        overrides the law); the empty state rate is a shared read-only array."""
+        kernel, pack = _kernels.lqr_torque_compiled, self._kernel_pack()
+        if kernel is None or pack is None or not self._plain_law:
+            return self.control(q, v, xi)
+        return kernel(np.concatenate((q, v)), pack), _NO_STATE
+
     def with_setpoint(self, q_star: ArrayLike) -> LQR:
         """The LQR with the same weights at another equilibrium (linearisation and CARE
         solved anew there)."""
@@ -260,8 +298,18 @@ class LQR:
         return np.concatenate([q - self.q_star, v])
 
     def torque(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
-        """tau = tau* - K (x - x*), (m,) [N] or [N m]."""
-        return self.tau_star - self.K @ self.error(q, v)
+        """tau = tau* - K (x - x*), (m,) [N] or [N m].
+
+        With Numba, by the compiled law that :meth:`model_field` evaluates too (each row
+        of K (x - x*) summed left to right), so that the engine's checked evaluation and
+        the fused one agree bit for bit; without it (or where a subclass overrides
+        :meth:`error`), by NumPy's ``K @ (x - x*)``: the two differ by rounding only.
+        """
+        kernel, pack = _kernels.lqr_torque_compiled, self._kernel_pack()
+        if kernel is None or pack is None or type(self).error is not LQR.error:
+            return self.tau_star - self.K @ self.error(q, v)
+        robot = self.robot
+        return kernel(np.concatenate((robot.check_vector(q), robot.check_vector(v, "v"))), pack)
 
     def poles(self) -> np.ndarray:
         """Eigenvalues of A - B K [1/s], by decreasing real part."""
@@ -304,3 +352,90 @@ class LQR:
         qv, vv = e[:n] + self.q_star, e[n:]
         f = np.concatenate([vv, self.robot.forward_dynamics(qv, vv, self.torque(qv, vv))])
         return float(2.0 * e @ self.P @ f)
+
+    # ------------------------------------------------------------------ the fused closed loop
+    def model_field(self) -> _Field | None:
+        """The closed loop on the controller's own model as one compiled pass (cached):
+        ``field(x) -> (dx/dt, ok)`` for x = (q, qdot) (2n,) in the paper's order
+        (``state_size`` is 0),
+
+        .. math::
+
+            \\dot x = \\big(\\dot q,\\; M^{-1}(G\\tau - C\\dot q - \\nabla V)\\big),
+            \\qquad \\tau = \\tau^\\star - K (x - x^\\star),
+
+        from one call each of ``pin.crba``, ``pin.computeCoriolisMatrix`` and
+        ``pin.computeGeneralizedGravity`` and an LU factorisation of M (no ``pin.aba``: the
+        arithmetic of the engine's checked evaluation beside a fused field, which agrees
+        with ``pin.aba`` to rounding). ``ok`` is ``False`` where an entry of dx/dt is not
+        finite (the engine then redoes the evaluation on its checked path, which names the
+        cause). Unchecked: x must be a float64 vector of that size. Like the robot's
+        Pinocchio data, the field serves one thread at a time.
+
+        ``None`` where it does not apply: no Numba, springs, continuous joints (nq != nv),
+        or a subclass overriding the law (:meth:`control`, :meth:`torque` or
+        :meth:`error`). The law has no saturation, integral action or stop condition, so
+        the field is all of it: torque limits, disturbances and damping are the plant's,
+        and there the engine does not take the field.
+        """
+        field = self.__dict__.get("_field", False)
+        if field is False:
+            field = self.__dict__["_field"] = self._make_field()
+        return field
+
+    @property
+    def _plain_law(self) -> bool:
+        plain = self.__dict__.get("_plain")
+        if plain is None:
+            cls = type(self)
+            plain = all(getattr(cls, k) is getattr(LQR, k) for k in _LAW_MEMBERS)
+            self.__dict__["_plain"] = plain
+        return bool(plain)
+
+    def _kernel_pack(self) -> np.ndarray | None:
+        """The parameters of the compiled law (``_kernels.pack_lqr``), or ``None`` without
+        Numba (cached)."""
+        pack = self.__dict__.get("_pack", False)
+        if pack is False:
+            pack = None
+            if _kernels.lqr_torque_compiled is not None:
+                r = self.robot
+                pack = _kernels.pack_lqr(r.s, r.velocity_index, self.tau_star, self.q_star, self.K)
+            self.__dict__["_pack"] = pack
+        return pack
+
+    def _make_field(self) -> _Field | None:
+        robot = self.robot
+        kernel = _kernels.lqr_field_compiled
+        pack = self._kernel_pack()
+        if (
+            kernel is None
+            or pack is None
+            or robot.has_continuous_joints
+            or robot.has_springs
+            or not self._plain_law
+        ):
+            return None
+        n, model, data = robot.n, robot.model, robot.data
+        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
+        gravity = pin.computeGeneralizedGravity
+        inv = robot.tangent_index
+        if inv is None:  # Pinocchio's order is the paper's
+
+            def field_plain(x: np.ndarray) -> tuple[np.ndarray, bool]:
+                q = x[:n]
+                Mu = crba(model, data, q)
+                C = coriolis(model, data, q, x[n:])
+                return kernel(Mu, C, gravity(model, data, q), x, pack)
+
+            return field_plain
+        perm = np.concatenate([inv, n + inv])
+
+        def field(x: np.ndarray) -> tuple[np.ndarray, bool]:
+            xp = x[perm]  # (q, qdot) in Pinocchio's order
+            qp = xp[:n]
+            Mu = crba(model, data, qp)
+            C = coriolis(model, data, qp, xp[n:])
+            return kernel(Mu, C, gravity(model, data, qp), x, pack)
+
+        return field
