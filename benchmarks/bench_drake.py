@@ -15,7 +15,11 @@ For each model (default: the Sec. 6.2 inclined cart-pendulum and the cart-pole):
   K_D = 0.1), reported only where it converges from the same q(0), and (b) ``pp.LQR`` with
   the same Q and R (a controller of the engine's protocol; its K and holding torque are
   checked against Drake's), so that the two engines integrate the same closed loop. Both
-  are timed against Drake's LQR loop.
+  are timed against Drake's LQR loop. ``pp.LQR`` runs on its fused vector field
+  (``LQR.model_field``: one compiled call after crba, the Coriolis matrix and gravity); beside
+  it, in interleaved rounds, (c) the same LQR as it ran before that field
+  (``LQRWithoutField``: ``control`` with its argument checks, the NumPy law
+  tau* - K @ (x - x*), then ``pin.aba``), for the before/after ratio of one run.
 
 Every run is scored against a tight-tolerance run of its own engine and controller (RK5 at
 accuracy 1e-12, DOP853 at rtol 1e-12): the achieved error is the largest state difference
@@ -64,6 +68,17 @@ class Run:
     whole: float  # wall time of the whole call [s]
     cpu: float  # CPU time of the whole call [s]
     error: float = math.nan
+
+
+class LQRWithoutField(pp.LQR):
+    """``pp.LQR`` as the engine ran it before ``LQR.model_field``: the checked ``control``
+    (no ``control_unchecked``), the law in NumPy, the plant's acceleration by ``pin.aba``
+    (overriding ``torque`` also turns the fused field off)."""
+
+    control_unchecked = None
+
+    def torque(self, q, v):
+        return self.tau_star - self.K @ self.error(q, v)
 
 
 class DrakeLoop:
@@ -205,6 +220,22 @@ def _sweep(fn, tols, reference: Run, repeats: int) -> list[Run]:
     return rows
 
 
+def _sweep_interleaved(fns, tols, references, repeats: int) -> list[list[Run]]:
+    """:func:`_sweep` of several runs at once, one call of each in turn per round (so that
+    the load of a shared machine falls on all of them alike); the minimum kept of each."""
+    rows: list[list[Run]] = [[] for _ in fns]
+    for tol in tols:
+        rounds = [[fn(tol) for fn in fns] for _ in range(repeats)]
+        for k, reference in enumerate(references):
+            runs = [r[k] for r in rounds]
+            best = min(runs, key=lambda r: r.cpu)
+            best.integration = min(r.integration for r in runs)
+            best.whole = min(r.whole for r in runs)
+            best.error = float(np.abs(best.x - reference.x).max())
+            rows[k].append(best)
+    return rows
+
+
 def _print(rows: list[Run], reference: Run) -> None:
     for r in rows:
         print(
@@ -254,6 +285,16 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
     print("   Drake's Simulator, RK5 (target accuracy = tol):")
     _print(drake, d_ref)
 
+    ctrls = _pp_controllers(name, loop, Q, R, q0, max_step)
+    _bench_pp(ctrls, drake, q0, repeats, max_step)
+    print()
+
+
+def _pp_controllers(name: str, loop: DrakeLoop, Q, R, q0: np.ndarray, max_step: float) -> list:
+    """(label, controller, det threshold) of the pp.simulate runs: the PID-PBC where it
+    converges from q0, pp.LQR (checked against Drake's) and LQRWithoutField."""
+    robot = loop.robot
+    n = robot.n
     lqr = pp.LQR(robot, np.zeros(n), Q=Q, R=R)
     dK = float(np.abs(lqr.K - loop.K).max())
     print(
@@ -262,8 +303,11 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
     )
     if dK > 1e-6 * max(1.0, float(np.abs(loop.K).max())):
         raise SystemExit(f"{name}: pp.LQR and Drake's LQR differ (max |dK| = {dK:.3g})")
+    if lqr.model_field() is None:
+        raise SystemExit(f"{name}: pp.LQR has no fused field (is Numba installed?)")
+    before = LQRWithoutField(robot, np.zeros(n), Q=Q, R=R)
     # a protocol controller without a stop margin: no det K event to watch
-    ctrls = [("pp.simulate, pp.LQR", lqr, 0.0)]
+    ctrls = [("pp.simulate, pp.LQR", lqr, 0.0), ("pp.simulate, LQRWithoutField", before, 0.0)]
     pid = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(n))
     try:
         p_ref = _pp_run("pp.simulate, PID-PBC", pid, q0, 1e-9, 1e-3, max_step)
@@ -276,15 +320,20 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
             f"   PID-PBC with the paper's gains (tuned for the Sec. 6.2 robot) not timed on "
             f"{name}: {exc}"
         )
+    return ctrls
 
-    for label, ctrl, thr in ctrls:
-        ref = _pp_run(label, ctrl, q0, TIGHT, thr, max_step)
-        rows = _sweep(
-            lambda rtol, c=ctrl, lb=label, thr=thr: _pp_run(lb, c, q0, rtol, thr, max_step),
-            PP_RTOLS,
-            ref,
-            repeats,
-        )
+
+def _bench_pp(ctrls: list, drake: list[Run], q0: np.ndarray, repeats: int, max_step: float):
+    """The pp.simulate sweeps (the two LQR ones interleaved) and their ratios to Drake."""
+    refs = [_pp_run(label, ctrl, q0, TIGHT, thr, max_step) for label, ctrl, thr in ctrls]
+    fns = [
+        lambda rtol, c=ctrl, lb=label, thr=thr: _pp_run(lb, c, q0, rtol, thr, max_step)
+        for label, ctrl, thr in ctrls
+    ]
+    k = len(ctrls) - 2  # the PID-PBC's sweep first, where it runs
+    sweeps = [_sweep(fn, PP_RTOLS, ref, repeats) for fn, ref in zip(fns[:k], refs[:k], strict=True)]
+    sweeps += _sweep_interleaved(fns[k:], PP_RTOLS, refs[k:], repeats)
+    for (label, _ctrl, _thr), ref, rows in zip(ctrls, refs, sweeps, strict=True):
         print(f"   {label} (DOP853, rtol = tol, atol = tol / 100):")
         _print(rows, ref)
         print(f"   {label} against Drake at matched accuracy:")
@@ -304,7 +353,26 @@ def bench_model(name: str, repeats: int, max_step: float) -> None:
             f"in integration wall time {per_pp * 1e6:.2f} vs {per_d * 1e6:.2f} us, ratio "
             f"{per_pp / per_d:.2f}"
         )
-    print()
+    _print_before_after(sweeps[-2], sweeps[-1])
+
+
+def _print_before_after(after: list[Run], before: list[Run]) -> None:
+    """The fused field's gain on the same LQR loop (the two sweeps ran interleaved)."""
+    same = max(float(np.abs(a.x - b.x).max()) for a, b in zip(after, before, strict=True))
+    nfev = all(a.nfev == b.nfev for a, b in zip(after, before, strict=True))
+    cpu_a = min(r.cpu / r.nfev for r in after)
+    cpu_b = min(r.cpu / r.nfev for r in before)
+    int_a = min(r.integration / r.nfev for r in after)
+    int_b = min(r.integration / r.nfev for r in before)
+    whole = [b.cpu / a.cpu for a, b in zip(after, before, strict=True)]
+    print(
+        f"   pp.LQR fused field against LQRWithoutField (the same closed loop, rounded "
+        f"otherwise: max |x difference| = {same:.1e}, {'same' if nfev else 'other'} nfev): "
+        f"per evaluation "
+        f"{cpu_a * 1e6:.2f} vs {cpu_b * 1e6:.2f} us CPU, ratio {cpu_a / cpu_b:.2f}; "
+        f"{int_a * 1e6:.2f} vs {int_b * 1e6:.2f} us integration wall time, ratio "
+        f"{int_a / int_b:.2f}; whole runs {min(whole):.2f}-{max(whole):.2f}x faster"
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
