@@ -29,7 +29,9 @@ The compiled module also holds the fused closed-loop vector field of ``PIDPBC.mo
 :math:`[Y \\mid \\ddot q_0] = M^{-1}[G \\mid r]` made, so that one evaluation of the
 closed loop needs crba, the Coriolis matrix and gravity once each and no ``pin.aba``; and
 that acceleration alone (``model_acceleration_compiled``), with which the engine's checked
-evaluation reproduces the fused one bit for bit.
+evaluation reproduces the fused one bit for bit. For the LQR baseline (``LQR.model_field``),
+``lqr_field_compiled`` evaluates :math:`\\tau = \\tau^\\star - K(x - x^\\star)` and that same
+acceleration in one call, and ``lqr_torque_compiled`` the law alone, in the same arithmetic.
 """
 
 from __future__ import annotations

@@ -328,3 +328,20 @@ def test_the_field_checks_nothing_and_bad_input_stays_with_control():
         ctrl.control(np.zeros(3), np.zeros(2))
     with pytest.raises(pp.PidPbcError, match="v"):
         ctrl.torque(np.zeros(2), np.array([np.nan, 0.0]))
+
+
+def test_worker_processes_run_the_fused_field_bit_for_bit():
+    """simulate_many pickles the LQR to joblib's processes, which rebuild the field."""
+    ctrl = _lqr("overhead_crane")
+    q0s = ctrl.q_star + np.array(
+        [[0.1, 0.0, 0.0, 0.1], [-0.1, 0.05, 0.1, 0.0], [0.0, 0.1, 0.0, 0.2]]
+    )
+    kw = {"t_final": 1.0, "n_out": 5, "keep_trajectories": True}
+    serial = pp.simulate_many(ctrl, q0s, n_jobs=1, **kw)
+    par = pp.simulate_many(ctrl, q0s, n_jobs=2, chunk_size=1, **kw)
+    assert par.workers == 2
+    for a, b, q0 in zip(serial.trajectories, par.trajectories, q0s, strict=True):
+        assert a.success and b.success
+        assert np.array_equal(a.q, b.q) and np.array_equal(a.v, b.v) and a.nfev == b.nfev
+        alone = pp.simulate(ctrl, q0, t_final=1.0, n_out=5)
+        assert np.array_equal(alone.q, a.q)
