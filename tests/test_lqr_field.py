@@ -57,7 +57,8 @@ def _q_star(robot):
 
 
 def _lqr(name, seed=None):
-    """The LQR at q* = (0, 0.2), default weights, or random diagonal ones for a seed."""
+    """The LQR at q* = (q_u = 0, q_a = 0.2), default weights, or random diagonal ones for
+    a seed."""
     robot = pp.load_model(name)
     if seed is None:
         return pp.LQR(robot, _q_star(robot))
@@ -112,7 +113,8 @@ def test_the_field_is_the_law_then_pin_aba(name):
             tau = ctrl.torque(q, v)
             worst_tau = max(worst_tau, _torque_error(ctrl, q, v, tau))
             ref = robot.forward_dynamics(q, v, tau_np)  # pin.aba
-            worst_acc = max(worst_acc, _relative(out[n:], ref))
+            own = robot.forward_dynamics(q, v, ctrl.control(q, v)[0])
+            worst_acc = max(worst_acc, _relative(out[n:], ref), _relative(out[n:], own))
             # the equations of motion from the Robot's own M, C, grad V
             M, C = robot.mass_matrix(q), robot.coriolis_matrix(q, v)
             gV = robot.potential_gradient(q)
