@@ -98,6 +98,66 @@ def test_sample_into_of_a_vectorised_problem_runs_scipys_dense_output():
     np.testing.assert_array_equal(out, ref_solver.dense_output()(t_out).T)
 
 
+def _linear(n):
+    """x' = A x + sin(t) with a fixed random stable A (n states): any size of the state."""
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n)) - 2.0 * np.eye(n)
+    return lambda t, y: A @ y + math.sin(t)
+
+
+@pytest.mark.parametrize("n", [1, 2, 12])
+def test_sample_later_writes_the_dense_output_at_the_flush(n):
+    """Steps held by sample_later beyond the buffer's capacity (flushed as it fills) and at
+    the end: the rows of dense_output() bit for bit, the same nfev as a lockstep solver
+    sampled by dense_output(), nothing written for a step without samples."""
+    fun = _linear(n)
+    kw = {"rtol": 1e-9, "atol": 1e-11}
+    y0 = np.linspace(1.0, -1.0, n)
+    a = LeanDOP853(fun, 0.0, y0, 30.0, **kw)
+    b = LeanDOP853(fun, 0.0, y0, 30.0, **kw)
+    t_out = _sample_grid(0.0, 30.0, 900, seed=n)
+    ref = np.full((t_out.size, n), np.nan)
+    got = np.full((t_out.size, n), np.nan)
+    k = steps = 0
+    while a.status == "running":
+        a.step()
+        b.step()
+        k_end = int(np.searchsorted(t_out, a.t, side="right"))
+        if k_end > k:
+            ref[k:k_end] = a.dense_output()(t_out[k:k_end]).T
+        assert b.sample_later(t_out, k, b.t, got) == k_end
+        assert a.nfev == b.nfev and a.t == b.t
+        k, steps = k_end, steps + 1
+    assert steps > 2 * type(b._pending).CAPACITY  # several flushes on the way
+    assert k == t_out.size
+    assert np.isnan(got[-1]).all()  # the last steps wait for the flush
+    b.flush_samples()
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_sample_later_into_other_arrays_flushes_the_steps_held():
+    """A sample into another output array writes the rows held for the first one before."""
+    kw = {"rtol": 1e-9, "atol": 1e-11}
+    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
+    ref = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
+    s.step()
+    ref.step()
+    first = np.array([0.5 * (s.t_old + s.t), s.t])
+    expected1 = ref.dense_output()(first).T  # the first step's interpolant
+    out1 = np.full((2, 3), np.nan)
+    assert s.sample_later(first, 0, s.t, out1) == 2
+    assert np.isnan(out1).all()  # held
+    s.step()
+    ref.step()
+    second = np.array([s.t])
+    out2 = np.full((1, 3), np.nan)
+    assert s.sample_later(second, 0, s.t, out2) == 1
+    np.testing.assert_array_equal(out1, expected1)  # written before the new destination
+    assert np.isnan(out2).all()
+    s.flush_samples()
+    np.testing.assert_array_equal(out2[0], ref.dense_output()(s.t))
+
+
 # ------------------------------------------------------------------ the engine's records
 @pytest.fixture(scope="module")
 def incline():

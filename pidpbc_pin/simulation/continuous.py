@@ -7,7 +7,8 @@ step where they change sign, as ``solve_ivp`` does; output samples are read from
 output of the step covering them. The dense output (three more evaluations of the vector
 field a step for DOP853) is built only for the steps that need it. DOP853 runs as
 :class:`~pidpbc_pin.simulation.dop853.LeanDOP853`: scipy's steps, states and dense output
-bit for bit, with a fraction of the NumPy overhead a stage.
+bit for bit, with a fraction of the NumPy overhead a stage; it keeps the steps with samples
+and writes their rows in one pass (at the end of a segment, or every 32 steps).
 """
 
 from __future__ import annotations
@@ -149,13 +150,36 @@ def integrate(
         x_bad = np.array(x0, dtype=float)
         return Stop(monitor.bad_status, t0, x_bad, monitor.bad_what), t0, x0, None, 0
     solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
-    # the samples of a step straight into their rows (LeanDOP853), else from its interpolant
-    fill = getattr(solver, "sample_into", None) or (
+    # LeanDOP853 holds the steps with samples and writes their rows in one pass, by the end
+    flush = getattr(solver, "flush_samples", None)
+    try:
+        return _advance(solver, t0, x0, t_out, out, events, opts, progress, monitor)
+    finally:
+        if flush is not None:
+            flush()
+
+
+def _advance(
+    solver: OdeSolver,
+    t0: float,
+    x0: np.ndarray,
+    t_out: np.ndarray,
+    out: np.ndarray,
+    events: Sequence[Callable[[float, np.ndarray], float]],
+    opts: SolverOptions,
+    progress: Callable[[float], None] | None,
+    monitor: Monitor,
+) -> tuple[Stop | None, float, np.ndarray, float | None, int]:
+    """The stepping loop of :func:`integrate` (its arguments and its result)."""
+    # the samples of a step into their rows (LeanDOP853: at its flush), else from its
+    # interpolant
+    fill = getattr(solver, "sample_later", None) or (
         lambda ts, k, t_hi, rows: _samples_at_stop(solver.dense_output(), ts, k, t_hi, rows)
     )
     g_old = [ev(t0, x0) for ev in events]
     k_out, n_out = 0, t_out.shape[0]
-    t_next = float(t_out[0]) if n_out else math.inf  # the next sample time
+    times = t_out.tolist()
+    t_next = times[0] if n_out else math.inf  # the next sample time
     budget = opts["budget"]
     while True:
         if budget[0] <= 0:
@@ -186,7 +210,7 @@ def integrate(
         if t_next <= t_new:
             # the dense output costs 3 more evaluations (DOP853): only for steps with samples
             k_out = fill(t_out, k_out, t_new, out)
-            t_next = float(t_out[k_out]) if k_out < n_out else math.inf
+            t_next = times[k_out] if k_out < n_out else math.inf
         g_old = g_new
         if progress is not None:
             progress(t_new)

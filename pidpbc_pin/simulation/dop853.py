@@ -32,7 +32,13 @@ vector field) are ``np.dot(D, K)`` and one compiled call, and the interpolant
     y(t_{old} + \\theta h) = y_{old} + \\theta (F_0 + (1-\\theta)(F_1 + \\theta (F_2
     + (1-\\theta)(F_3 + \\dots)))), \\qquad \\theta = (t - t_{old}) / h,
 
-is evaluated at all the times of a step in one compiled call.
+is evaluated at all the times of a step in one compiled call. Sampling a run
+(:meth:`LeanDOP853.sample_later`) makes the three extra evaluations in the step that holds
+samples and keeps the step (K, y_old, y, h); the arithmetic of the steps kept, ``np.dot(D,
+K)`` for each and one compiled call for their coefficients and values, runs when the
+caller flushes (:meth:`LeanDOP853.flush_samples`) or 32 steps are kept: the same numbers,
+without the cost of BLAS's matrix product and of a compiled call in every step (measured
+on the Sec. 6.2 run: ``np.dot(D, K)`` took 4-5 us among the steps, 0.4 us in a row).
 
 Why the sums stay in NumPy's products: the error estimate is a difference of nearly equal
 stage sums (at rtol = 1e-9 its terms are about 1e9 times the result), so a sum taken in
@@ -45,11 +51,13 @@ anything else runs scipy's own code.
 
 from __future__ import annotations
 
+import bisect
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from scipy.integrate import DOP853
+from scipy.integrate._ivp.dop853_coefficients import N_STAGES
 from scipy.integrate._ivp.rk import MAX_FACTOR, MIN_FACTOR, SAFETY, Dop853DenseOutput
 
 from .._kernels_numba import _inline, _njit
@@ -78,16 +86,23 @@ def _scaled_errors(e5, e3, y, y_new, rtol, atol):  # pragma: no cover - compiled
         e3[i] /= scale
 
 
-@_njit
-def _dense_coefficients(F, DK, h, y_old, y, f_old, f):  # pragma: no cover - compiled
-    """The interpolant's coefficients F (rows: powers) in place; DK = D @ K (4, n)."""
+@_inline
+def _coefficients(F, DK, K, h, y_old, y):  # pragma: no cover - compiled
+    """The interpolant's coefficients F (rows: powers) in place, from DK = D @ K (4, n), the
+    step's stages K (f_old = K[0], f = K[N_STAGES]) and its ends: scipy's arithmetic."""
     for i in range(y.shape[0]):
         dy = y[i] - y_old[i]
         F[0, i] = dy
-        F[1, i] = h * f_old[i] - dy
-        F[2, i] = 2 * dy - h * (f[i] + f_old[i])
+        F[1, i] = h * K[0, i] - dy
+        F[2, i] = 2 * dy - h * (K[N_STAGES, i] + K[0, i])
         for r in range(DK.shape[0]):
             F[3 + r, i] = h * DK[r, i]
+
+
+@_njit
+def _dense_coefficients(F, DK, K, h, y_old, y):  # pragma: no cover - compiled
+    """:func:`_coefficients` as an entry point (the interpolant of ``dense_output()``)."""
+    _coefficients(F, DK, K, h, y_old, y)
 
 
 @_inline
@@ -117,18 +132,21 @@ def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
 
 
 @_njit
-def _dense_fill(F, DK, h, y_old, y, f_old, f, t_old, t_out, k, t_hi, out):  # pragma: no cover
-    """The coefficients F of the step's interpolant (as :func:`_dense_coefficients`) and its
-    values (as :func:`_dense_values`) at t_out[k], t_out[k + 1], ... up to t_hi, written to
-    the rows out[k], out[k + 1], ...; returns the index after the last row written."""
-    _dense_coefficients(F, DK, h, y_old, y, f_old, f)
-    n = y.shape[0]
-    while k < t_out.shape[0] and t_out[k] <= t_hi:
-        x = (t_out[k] - t_old) / h  # h = t - t_old, scipy's DenseOutput.h
-        for i in range(n):
-            out[k, i] = _interpolant(F, y_old, x, i)
-        k += 1
-    return k
+def _fill_steps(DK, P, S, R, t_out, out):  # pragma: no cover - compiled
+    """The samples of several steps: for step j, P[j] holds its stages K (rows 0 to 15),
+    y_old and y (rows 16, 17), DK[j] = D @ K, S[j] = (h, t_old) and R[j] = (k, k_end);
+    out[k:k_end] are its interpolant (as :func:`_dense_values`) at t_out[k:k_end]."""
+    n = P.shape[2]
+    F = np.empty((DK.shape[1] + 3, n))
+    row = P.shape[1] - 2
+    for j in range(P.shape[0]):
+        h, t_old = S[j, 0], S[j, 1]
+        y_old = P[j, row]
+        _coefficients(F, DK[j], P[j], h, y_old, P[j, row + 1])
+        for k in range(R[j, 0], R[j, 1]):
+            x = (t_out[k] - t_old) / h  # h = t - t_old, scipy's DenseOutput.h
+            for i in range(n):
+                out[k, i] = _interpolant(F, y_old, x, i)
 
 
 class LeanDop853DenseOutput(Dop853DenseOutput):
@@ -170,10 +188,12 @@ class LeanDOP853(DOP853):
         self._rows = [np.array(self.A[s, :s], dtype=float) for s in range(n_st)]
         c = [float(c) for c in self.C]
         self._stages = [(s, self._kt[s], self._rows[s], c[s]) for s in range(1, n_st)]
+        # the extra stages of the dense output: (row, K[:row].T, a[:row], c)
         self._extra = [
-            (np.array(a[:s], dtype=float), float(c))
+            (s, self._kt[s], np.array(a[:s], dtype=float), float(c))
             for s, (a, c) in enumerate(zip(self.A_EXTRA, self.C_EXTRA, strict=True), n_st + 1)
         ]
+        self._pending = _Pending(self.D, self.n)
         atol = np.asarray(self.atol, dtype=float)
         self._atol = np.full(self.n, float(atol)) if atol.ndim == 0 else atol.copy()
         self._rtol = float(self.rtol)
@@ -257,51 +277,140 @@ class LeanDOP853(DOP853):
     def _dense_output_impl(self) -> Dop853DenseOutput:
         if not self._lean:
             return super()._dense_output_impl()
+        self._extra_stages()
+        K = self.K_extended
         F = np.empty((self.D.shape[0] + 3, self.n))
-        DK = self._extra_stages()
-        _dense_coefficients(F, DK, self.h_previous, self.y_old, self.y, self.K_extended[0], self.f)
+        _dense_coefficients(F, self.D.dot(K), K, self.h_previous, self.y_old, self.y)
         return LeanDop853DenseOutput(self.t_old, self.t, self.y_old, F)
 
-    def _extra_stages(self) -> np.ndarray:
-        """The three extra stages of the dense output into ``K_extended``; returns D @ K."""
-        K, h, t_old, y_old, kt = self.K_extended, self.h_previous, self.t_old, self.y_old, self._kt
-        for s, (a, c) in enumerate(self._extra, start=self.n_stages + 1):
-            dy = kt[s].dot(a)
+    def _extra_stages(self) -> None:
+        """The three extra stages of the dense output into ``K_extended`` (three counts)."""
+        K, h, t_old, y_old = self.K_extended, self.h_previous, self.t_old, self.y_old
+        fun = self._raw_fun
+        self.nfev += len(self._extra)
+        for s, kt, a, c in self._extra:
+            dy = kt.dot(a)
             _add_scaled(dy, h, y_old)
-            K[s] = self._eval(t_old + c * h, dy)
-        return self.D.dot(K)
+            K[s] = fun(t_old + c * h, dy)  # scipy's np.asarray, by the row's assignment
 
     def sample_into(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """The dense output of the last step written into rows: ``out[j] = y(t_out[j])`` for
         j = k, k+1, ... while ``t_out[j] <= t_hi`` (t_out increasing, inside the step);
         returns the j after the last one written.
 
-        The values and the evaluations (three) are those of ``dense_output()(t_out[j])``
-        bit for bit, without the interpolant object: one compiled call makes its
-        coefficients and every value of the step.
+        The values and the evaluations (three, none where no sample falls in the step) are
+        those of ``dense_output()(t_out[j])`` bit for bit, without the interpolant object.
         """
         if not self._lean or self.t == self.t_old:
-            j = k
-            while j < t_out.shape[0] and t_out[j] <= t_hi:
-                j += 1
-            if j > k:
-                out[k:j] = np.asarray(self.dense_output()(t_out[k:j]), dtype=float).T
-            return j
-        F = np.empty((self.D.shape[0] + 3, self.n))
-        DK = self._extra_stages()
-        return int(
-            _dense_fill(
-                F,
-                DK,
-                self.h_previous,
-                self.y_old,
-                self.y,
-                self.K_extended[0],
-                self.f,
-                float(self.t_old),
-                t_out,
-                k,
-                t_hi,
-                out,
-            )
-        )
+            return self._sample_scipy(t_out, k, t_hi, out)
+        j = k + int(np.searchsorted(t_out[k:], t_hi, side="right"))
+        self._hold(t_out, out, k, j)
+        self.flush_samples()
+        return j
+
+    def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
+        """:meth:`sample_into` with the rows written later: the three extra evaluations of
+        the step now, the arithmetic (``np.dot(D, K)`` and the interpolant) at the next
+        :meth:`flush_samples` for every step held, one after the other, in one compiled
+        call (a call into other arrays flushes first). Returns the j after the last row it
+        will write. ``t_out`` is read once (keep it unchanged while sampling into it) and
+        ``out`` written at the flush.
+        """
+        if not self._lean or self.t == self.t_old:
+            return self._sample_scipy(t_out, k, t_hi, out)
+        j = self._pending.end(t_out, k, t_hi)
+        self._hold(t_out, out, k, j)
+        return j
+
+    def flush_samples(self) -> None:
+        """Write the rows of the steps held by :meth:`sample_later`."""
+        self._pending.flush()
+
+    def _hold(self, t_out: np.ndarray, out: np.ndarray, k: int, j: int) -> None:
+        """The extra stages of the step and the step held for out[k:j] (if j > k)."""
+        if j > k:
+            pend = self._pending
+            pend.into(t_out, out)
+            self._extra_stages()
+            pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
+            if pend.full:
+                pend.flush()
+
+    def _sample_scipy(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
+        """The samples of the step from scipy's own ``dense_output()``."""
+        j = k
+        while j < t_out.shape[0] and t_out[j] <= t_hi:
+            j += 1
+        if j > k:
+            out[k:j] = np.asarray(self.dense_output()(t_out[k:j]), dtype=float).T
+        return j
+
+
+class _Pending:
+    """The steps of :meth:`LeanDOP853.sample_later` whose samples are not written yet: per
+    step its stages K and ends (y_old, y) in one (18, n) block, (h, t_old), (k, k_end)."""
+
+    #: steps held at most (their blocks stay in the cache; a flush writes them all)
+    CAPACITY = 32
+
+    def __init__(self, D: np.ndarray, n: int) -> None:
+        self.D, self.n_k, self.n = D, D.shape[1], n
+        self.blocks: np.ndarray | None = None  # made at the first step held
+        self.scalars: list[tuple[float, float]] = []
+        self.rows: list[tuple[int, int]] = []
+        self.t_out: np.ndarray | None = None  # where the steps held write
+        self.out: np.ndarray | None = None
+        self.source: np.ndarray | None = None  # the times of sample_later, as floats:
+        self.times: list[float] = []
+
+    @property
+    def full(self) -> bool:
+        return len(self.rows) == self.CAPACITY
+
+    def end(self, t_out: np.ndarray, k: int, t_hi: float) -> int:
+        """The first j >= k with t_out[j] > t_hi (t_out increasing, read once)."""
+        if t_out is not self.source:
+            self.source, self.times = t_out, t_out.tolist()
+        return bisect.bisect_right(self.times, t_hi, k)
+
+    def into(self, t_out: np.ndarray, out: np.ndarray) -> None:
+        """The next step held writes out[k:j] at t_out[k:j] (other arrays: flush first)."""
+        if t_out is not self.t_out or out is not self.out:
+            self.flush()
+            self.t_out, self.out = t_out, out
+
+    def hold(
+        self,
+        K: np.ndarray,
+        y_old: np.ndarray,
+        y: np.ndarray,
+        h: float,
+        t_old: float,
+        k: int,
+        j: int,
+    ) -> None:
+        m = len(self.rows)
+        if self.blocks is None:
+            self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
+        block = self.blocks[m]
+        block[: self.n_k] = K
+        block[self.n_k] = y_old
+        block[self.n_k + 1] = y
+        self.scalars.append((h, t_old))
+        self.rows.append((k, j))
+
+    def flush(self) -> None:
+        """Write the samples of the steps held (``np.dot(D, K)`` a step, as scipy)."""
+        m = len(self.rows)
+        if m == 0:
+            return
+        D = self.D
+        P = cast("np.ndarray", self.blocks)[:m]
+        DK = np.empty((m, D.shape[0], self.n))
+        for j in range(m):  # scipy's product, step by step
+            D.dot(P[j, : self.n_k], out=DK[j])
+        S = np.array(self.scalars, dtype=float)
+        R = np.array(self.rows, dtype=np.intp)
+        _fill_steps(DK, P, S, R, self.t_out, self.out)
+        self.scalars.clear()
+        self.rows.clear()
