@@ -53,7 +53,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from scipy.integrate import DOP853
@@ -129,6 +129,22 @@ def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
         for i in range(n):
             out[i, k] = _interpolant(F, y_old, x, i)
     return out
+
+
+@_njit
+def _keep(P, S, R, m, K, y_old, y, h, t_old, k, j):  # pragma: no cover - compiled
+    """Step m held: P[m] = (K, y_old, y) by rows, S[m] = (h, t_old), R[m] = (k, j)."""
+    nk = K.shape[0]
+    for r in range(nk):
+        for i in range(K.shape[1]):
+            P[m, r, i] = K[r, i]
+    for i in range(y.shape[0]):
+        P[m, nk, i] = y_old[i]
+        P[m, nk + 1, i] = y[i]
+    S[m, 0] = h
+    S[m, 1] = t_old
+    R[m, 0] = k
+    R[m, 1] = j
 
 
 @_njit
@@ -333,8 +349,6 @@ class LeanDOP853(DOP853):
             pend.into(t_out, out)
             self._extra_stages()
             pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
-            if pend.full:
-                pend.flush()
 
     def _sample_scipy(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """The samples of the step from scipy's own ``dense_output()``."""
@@ -348,24 +362,20 @@ class LeanDOP853(DOP853):
 
 class _Pending:
     """The steps of :meth:`LeanDOP853.sample_later` whose samples are not written yet: per
-    step its stages K and ends (y_old, y) in one (18, n) block, (h, t_old), (k, k_end)."""
+    step its stages K and ends (y_old, y) in one (18, n) block, (h, t_old) and (k, k_end),
+    in arrays made at the first step held."""
 
     #: steps held at most (their blocks stay in the cache; a flush writes them all)
     CAPACITY = 32
 
     def __init__(self, D: np.ndarray, n: int) -> None:
         self.D, self.n_k, self.n = D, D.shape[1], n
-        self.blocks: np.ndarray | None = None  # made at the first step held
-        self.scalars: list[tuple[float, float]] = []
-        self.rows: list[tuple[int, int]] = []
+        self.m = 0  # steps held
+        self.blocks = self.scalars = self.rows = np.empty((0, 0, 0))
         self.t_out: np.ndarray | None = None  # where the steps held write
         self.out: np.ndarray | None = None
         self.source: np.ndarray | None = None  # the times of sample_later, as floats:
         self.times: list[float] = []
-
-    @property
-    def full(self) -> bool:
-        return len(self.rows) == self.CAPACITY
 
     def end(self, t_out: np.ndarray, k: int, t_hi: float) -> int:
         """The first j >= k with t_out[j] > t_hi (t_out increasing, read once)."""
@@ -389,28 +399,25 @@ class _Pending:
         k: int,
         j: int,
     ) -> None:
-        m = len(self.rows)
-        if self.blocks is None:
+        """Keep the step (flushing when :attr:`CAPACITY` steps are held)."""
+        m = self.m
+        if m == 0 and self.blocks.shape[0] == 0:
             self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
-        block = self.blocks[m]
-        block[: self.n_k] = K
-        block[self.n_k] = y_old
-        block[self.n_k + 1] = y
-        self.scalars.append((h, t_old))
-        self.rows.append((k, j))
+            self.scalars = np.empty((self.CAPACITY, 2))
+            self.rows = np.empty((self.CAPACITY, 2), dtype=np.intp)
+        _keep(self.blocks, self.scalars, self.rows, m, K, y_old, y, h, t_old, k, j)
+        self.m = m + 1
+        if self.m == self.CAPACITY:
+            self.flush()
 
     def flush(self) -> None:
-        """Write the samples of the steps held (``np.dot(D, K)`` a step, as scipy)."""
-        m = len(self.rows)
+        """Write the samples of the steps held (``np.dot(D, K)`` a step, as scipy's)."""
+        m = self.m
         if m == 0:
             return
-        D = self.D
-        P = cast("np.ndarray", self.blocks)[:m]
-        DK = np.empty((m, D.shape[0], self.n))
-        for j in range(m):  # scipy's product, step by step
-            D.dot(P[j, : self.n_k], out=DK[j])
-        S = np.array(self.scalars, dtype=float)
-        R = np.array(self.rows, dtype=np.intp)
-        _fill_steps(DK, P, S, R, self.t_out, self.out)
-        self.scalars.clear()
-        self.rows.clear()
+        P = self.blocks[:m]
+        # np.dot(D, K) of each step: matmul makes the same BLAS call (gemm; gemv where
+        # n = 1) with the same arguments for every (16, n) block, one after the other
+        DK = np.matmul(self.D, P[:, : self.n_k])
+        _fill_steps(DK, P, self.scalars[:m], self.rows[:m], self.t_out, self.out)
+        self.m = 0
