@@ -8,7 +8,9 @@ taken in this one run (minimum over ``--repeats``):
    (tau, u, y_d, K, det_K, H_d, U, qdd) over the same run with ``n_out=2``. Aim <= 1.3.
    Also printed: the same call without reading them (they are evaluated on first access);
    its excess is the recording of the states, mostly DOP853's dense output (three more
-   evaluations of the vector field in every step that holds a sample); and the cost of
+   evaluations of the vector field in every step that holds a sample), split by a timed
+   solver into those evaluations (against the fused field alone, called in a row on the
+   recorded states), the holding and writing of the samples, and the rest; and the cost of
    reading them a sample against its floor, a bare loop over the recorded states making the
    Pinocchio calls the signals need (``pin.crba``, ``pin.computeCoriolisMatrix``,
    ``pin.computeGeneralizedGravity``, ``pin.computePotentialEnergy`` for V_u(q_u)) and
@@ -117,6 +119,62 @@ def _signal_floor(robot: pp.Robot, tr: pp.Trajectory) -> float:
     return time.perf_counter() - t0
 
 
+def _recording_split(run: Callable[[], pp.Trajectory], repeats: int) -> dict[str, float]:
+    """Where the recording of the states goes, from runs with a timed LeanDOP853 (minimum
+    over ``repeats``): the extra stages of the dense output [s], the holding and writing of
+    the samples [s] (``sample_later`` and ``flush_samples`` without those stages)."""
+    from pidpbc_pin.simulation import continuous
+    from pidpbc_pin.simulation.dop853 import LeanDOP853
+
+    acc = {"extra": 0.0, "sampling": 0.0}
+    clock = time.perf_counter
+
+    class Timed(LeanDOP853):
+        def _extra_stages(self) -> None:
+            t0 = clock()
+            super()._extra_stages()
+            acc["extra"] += clock() - t0
+
+        def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
+            t0 = clock()
+            j = super().sample_later(t_out, k, t_hi, out)
+            acc["sampling"] += clock() - t0
+            return j
+
+        def flush_samples(self) -> None:
+            t0 = clock()
+            super().flush_samples()
+            acc["sampling"] += clock() - t0
+
+    original = continuous.solver_class
+    best = {"extra": math.inf, "hold": math.inf}
+    continuous.solver_class = lambda method: Timed if method == "DOP853" else original(method)
+    try:
+        for _ in range(repeats):
+            acc["extra"] = acc["sampling"] = 0.0
+            run()
+            best["extra"] = min(best["extra"], acc["extra"])
+            best["hold"] = min(best["hold"], acc["sampling"] - acc["extra"])
+    finally:
+        continuous.solver_class = original
+    return best
+
+
+def _field_alone(ctrl: pp.PIDPBC, tr: pp.Trajectory, repeats: int) -> float:
+    """The fused vector field ``ctrl.model_field()`` called in a row on the recorded states:
+    seconds a call (minimum over ``repeats``)."""
+    field = ctrl.model_field()
+    X = np.ascontiguousarray(np.concatenate([tr.q, tr.v, tr.xi], axis=1))
+    rows = list(X)
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for x in rows:
+            field(x)
+        best = min(best, (time.perf_counter() - t0) / len(rows))
+    return best
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (min kept)")
@@ -184,6 +242,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"   recording the states: {(t1001_lazy - t2) * 1e3:.1f} ms over n_out=2, of which "
         f"{extra} more evaluations {(floor_lazy - t2) * 1e3:.1f} ms (floor ratio "
         f"{floor_lazy / t2:.2f}); the rest {(t1001_lazy - floor_lazy) * 1e3:.1f} ms"
+    )
+    split = _recording_split(lambda: run(1001), args.repeats)
+    n_extra = tr1001.nfev - tr2.nfev
+    field_us = _field_alone(ctrl, tr1001, args.repeats) * 1e6
+    rest = t1001_lazy - t2 - split["extra"] - split["hold"]
+    print(
+        f"   where it goes: {n_extra} extra evaluations {split['extra'] * 1e3:.1f} ms "
+        f"({split['extra'] / n_extra * 1e6:.1f} us each; the fused field alone "
+        f"{field_us:.1f} us), holding and writing the samples {split['hold'] * 1e3:.2f} ms, "
+        f"the rest {rest * 1e3:.2f} ms"
     )
     N = len(tr1001)
     read_us = min(reads) / N * 1e6

@@ -320,8 +320,12 @@ class LeanDOP853(DOP853):
         if not self._lean or self.t == self.t_old:
             return self._sample_scipy(t_out, k, t_hi, out)
         j = k + int(np.searchsorted(t_out[k:], t_hi, side="right"))
-        self._hold(t_out, out, k, j)
-        self.flush_samples()
+        if j > k:
+            self._pending.into(t_out, out)
+            self._extra_stages()
+            pend = self._pending
+            pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
+            pend.flush()
         return j
 
     def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
@@ -334,21 +338,20 @@ class LeanDOP853(DOP853):
         """
         if not self._lean or self.t == self.t_old:
             return self._sample_scipy(t_out, k, t_hi, out)
-        j = self._pending.end(t_out, k, t_hi)
-        self._hold(t_out, out, k, j)
+        pend = self._pending
+        if t_out is not pend.source:
+            pend.read(t_out)
+        j = bisect.bisect_right(pend.times, t_hi, k)
+        if j > k:
+            if t_out is not pend.t_out or out is not pend.out:
+                pend.into(t_out, out)
+            self._extra_stages()
+            pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
         return j
 
     def flush_samples(self) -> None:
         """Write the rows of the steps held by :meth:`sample_later`."""
         self._pending.flush()
-
-    def _hold(self, t_out: np.ndarray, out: np.ndarray, k: int, j: int) -> None:
-        """The extra stages of the step and the step held for out[k:j] (if j > k)."""
-        if j > k:
-            pend = self._pending
-            pend.into(t_out, out)
-            self._extra_stages()
-            pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
 
     def _sample_scipy(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """The samples of the step from scipy's own ``dense_output()``."""
@@ -377,11 +380,9 @@ class _Pending:
         self.source: np.ndarray | None = None  # the times of sample_later, as floats:
         self.times: list[float] = []
 
-    def end(self, t_out: np.ndarray, k: int, t_hi: float) -> int:
-        """The first j >= k with t_out[j] > t_hi (t_out increasing, read once)."""
-        if t_out is not self.source:
-            self.source, self.times = t_out, t_out.tolist()
-        return bisect.bisect_right(self.times, t_hi, k)
+    def read(self, t_out: np.ndarray) -> None:
+        """The sample times of :meth:`LeanDOP853.sample_later` as floats (for bisect)."""
+        self.source, self.times = t_out, t_out.tolist()
 
     def into(self, t_out: np.ndarray, out: np.ndarray) -> None:
         """The next step held writes out[k:j] at t_out[k:j] (other arrays: flush first)."""
