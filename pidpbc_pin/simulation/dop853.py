@@ -373,11 +373,13 @@ class _Pending:
 
     def __init__(self, D: np.ndarray, n: int) -> None:
         self.D, self.n_k, self.n = D, D.shape[1], n
-        self.m = 0  # steps held
-        self.blocks = self.scalars = self.rows = np.empty((0, 0, 0))
+        self.m = 0  # steps held, in the first m entries of:
+        self.blocks = np.empty((0, self.n_k + 2, n))  # (K, y_old, y) a step
+        self.scalars = np.empty((0, 2))  # (h, t_old)
+        self.rows = np.empty((0, 2), dtype=np.intp)  # (k, k_end)
         self.t_out: np.ndarray | None = None  # where the steps held write
         self.out: np.ndarray | None = None
-        self.source: np.ndarray | None = None  # the times of sample_later, as floats:
+        self.source: np.ndarray | None = None  # the times of sample_later, as floats
         self.times: list[float] = []
 
     def read(self, t_out: np.ndarray) -> None:
@@ -402,7 +404,7 @@ class _Pending:
     ) -> None:
         """Keep the step (flushing when :attr:`CAPACITY` steps are held)."""
         m = self.m
-        if m == 0 and self.blocks.shape[0] == 0:
+        if self.blocks.shape[0] == 0:  # the first step held
             self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
             self.scalars = np.empty((self.CAPACITY, 2))
             self.rows = np.empty((self.CAPACITY, 2), dtype=np.intp)
