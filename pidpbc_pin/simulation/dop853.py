@@ -37,8 +37,9 @@ is evaluated at all the times of a step in one compiled call. Sampling a run
 samples and keeps the step (K, y_old, y, h); the arithmetic of the steps kept, ``np.dot(D,
 K)`` for each and one compiled call for their coefficients and values, runs when the
 caller flushes (:meth:`LeanDOP853.flush_samples`) or 32 steps are kept: the same numbers,
-without the cost of BLAS's matrix product and of a compiled call in every step (measured
-on the Sec. 6.2 run: ``np.dot(D, K)`` took 4-5 us among the steps, 0.4 us in a row).
+without a matrix product and a compiled call between every two steps, which also slowed
+the steps that followed them (measured on the Sec. 6.2 run, 1001 samples: the steps took
+0.6-0.9 ms more than with 2 samples when each step with samples made its own, none now).
 
 Why the sums stay in NumPy's products: the error estimate is a difference of nearly equal
 stage sums (at rtol = 1e-9 its terms are about 1e9 times the result), so a sum taken in
