@@ -1,9 +1,11 @@
 """The recording of the states at the output times, checked against scipy's own sampling.
 
 The continuous engine writes the state at each output time straight into the records, from
-the 7th-order interpolant of the DOP853 step covering it (:meth:`LeanDOP853.sample_into`, one
-compiled call a step); the values must be those of ``dense_output()(t)`` bit for bit, with
-the same three extra evaluations a step, and a run's samples those of
+the 7th-order interpolant of the DOP853 step covering it (:meth:`LeanDOP853.sample_later`:
+the step's three extra evaluations at once, the rows of the steps held written in one pass
+at the flush; :meth:`LeanDOP853.sample_into` at once); the values must be those of
+``dense_output()(t)`` bit for bit, with the same three extra evaluations a step, on every
+way out of a run, and a run's samples those of
 ``scipy.integrate.solve_ivp(..., t_eval=...)`` on the same vector field. :class:`Records`
 keeps rows in arrays grown by doubling.
 """
@@ -158,6 +160,19 @@ def test_sample_later_into_other_arrays_flushes_the_steps_held():
     np.testing.assert_array_equal(out2[0], ref.dense_output()(s.t))
 
 
+def test_a_step_without_samples_makes_no_evaluations():
+    """No sample time in the step: nothing written, no extra stages (nfev unchanged)."""
+    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, rtol=1e-9, atol=1e-11)
+    s.step()
+    t_out = np.array([s.t + 1.0, s.t + 2.0])  # after the step
+    out = np.full((2, 3), -7.0)
+    nfev = s.nfev
+    assert s.sample_later(t_out, 0, s.t, out) == 0
+    assert s.sample_into(t_out, 0, s.t, out) == 0
+    s.flush_samples()
+    assert s.nfev == nfev and np.all(out == -7.0)
+
+
 # ------------------------------------------------------------------ the engine's records
 @pytest.fixture(scope="module")
 def incline():
@@ -236,6 +251,22 @@ def test_a_stopped_run_keeps_the_samples_up_to_the_stop(incline, monkeypatch):
     assert np.abs(tr.q[-1]).max() == pytest.approx(1e3, rel=1e-9) or np.abs(tr.v[-1]).max() == (
         pytest.approx(1e3, rel=1e-9)
     )
+
+
+def test_a_run_out_of_steps_keeps_the_samples_of_its_held_steps(incline):
+    """The step budget ends the run between two flushes: the samples of the steps held
+    until then are written, the same as those of the run that goes on."""
+    ctrl = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
+    kw = {"t_final": 10.0, "n_out": 4001, "rtol": 1e-9, "atol": 1e-11}
+    full = pp.simulate(ctrl, Q0, **kw)
+    short = pp.simulate(ctrl, Q0, max_steps=70, **kw)  # more steps than one buffer holds
+    assert full.success and short.status == "integration_failed", short.message
+    inner = slice(1, len(short) - 1)  # the samples strictly inside, before the last one
+    assert len(short) > 100
+    np.testing.assert_array_equal(short.t[inner], full.t[inner])
+    np.testing.assert_array_equal(short.q[inner], full.q[inner])
+    np.testing.assert_array_equal(short.v[inner], full.v[inner])
+    np.testing.assert_array_equal(short.xi[inner], full.xi[inner])
 
 
 def test_records_grow_and_keep_their_rows_in_order():
