@@ -1,9 +1,11 @@
 """The recording of the states at the output times, checked against scipy's own sampling.
 
 The continuous engine writes the state at each output time straight into the records, from
-the 7th-order interpolant of the DOP853 step covering it (:meth:`LeanDOP853.sample_into`, one
-compiled call a step); the values must be those of ``dense_output()(t)`` bit for bit, with
-the same three extra evaluations a step, and a run's samples those of
+the 7th-order interpolant of the DOP853 step covering it (:meth:`LeanDOP853.sample_later`:
+the step's three extra evaluations at once, the rows of the steps held written in one pass
+at the flush; :meth:`LeanDOP853.sample_into` at once); the values must be those of
+``dense_output()(t)`` bit for bit, with the same three extra evaluations a step, on every
+way out of a run, and a run's samples those of
 ``scipy.integrate.solve_ivp(..., t_eval=...)`` on the same vector field. :class:`Records`
 keeps rows in arrays grown by doubling.
 """
@@ -98,6 +100,79 @@ def test_sample_into_of_a_vectorised_problem_runs_scipys_dense_output():
     np.testing.assert_array_equal(out, ref_solver.dense_output()(t_out).T)
 
 
+def _linear(n):
+    """x' = A x + sin(t) with a fixed random stable A (n states): any size of the state."""
+    rng = np.random.default_rng(n)
+    A = rng.normal(size=(n, n)) - 2.0 * np.eye(n)
+    return lambda t, y: A @ y + math.sin(t)
+
+
+@pytest.mark.parametrize("n", [1, 2, 12])
+def test_sample_later_writes_the_dense_output_at_the_flush(n):
+    """Steps held by sample_later beyond the buffer's capacity (flushed as it fills) and at
+    the end: the rows of dense_output() bit for bit, the same nfev as a lockstep solver
+    sampled by dense_output(), nothing written for a step without samples."""
+    fun = _linear(n)
+    kw = {"rtol": 1e-9, "atol": 1e-11}
+    y0 = np.linspace(1.0, -1.0, n)
+    a = LeanDOP853(fun, 0.0, y0, 30.0, **kw)
+    b = LeanDOP853(fun, 0.0, y0, 30.0, **kw)
+    t_out = _sample_grid(0.0, 30.0, 900, seed=n)
+    ref = np.full((t_out.size, n), np.nan)
+    got = np.full((t_out.size, n), np.nan)
+    k = steps = 0
+    while a.status == "running":
+        a.step()
+        b.step()
+        k_end = int(np.searchsorted(t_out, a.t, side="right"))
+        if k_end > k:
+            ref[k:k_end] = a.dense_output()(t_out[k:k_end]).T
+        assert b.sample_later(t_out, k, b.t, got) == k_end
+        assert a.nfev == b.nfev and a.t == b.t
+        k, steps = k_end, steps + 1
+    assert steps > 2 * type(b._pending).CAPACITY  # several flushes on the way
+    assert k == t_out.size
+    assert np.isnan(got[-1]).all()  # the last steps wait for the flush
+    b.flush_samples()
+    np.testing.assert_array_equal(got, ref)
+
+
+def test_sample_later_into_other_arrays_flushes_the_steps_held():
+    """A sample into another output array writes the rows held for the first one before."""
+    kw = {"rtol": 1e-9, "atol": 1e-11}
+    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
+    ref = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
+    s.step()
+    ref.step()
+    first = np.array([0.5 * (s.t_old + s.t), s.t])
+    expected1 = ref.dense_output()(first).T  # the first step's interpolant
+    out1 = np.full((2, 3), np.nan)
+    assert s.sample_later(first, 0, s.t, out1) == 2
+    assert np.isnan(out1).all()  # held
+    s.step()
+    ref.step()
+    second = np.array([s.t])
+    out2 = np.full((1, 3), np.nan)
+    assert s.sample_later(second, 0, s.t, out2) == 1
+    np.testing.assert_array_equal(out1, expected1)  # written before the new destination
+    assert np.isnan(out2).all()
+    s.flush_samples()
+    np.testing.assert_array_equal(out2[0], ref.dense_output()(s.t))
+
+
+def test_a_step_without_samples_makes_no_evaluations():
+    """No sample time in the step: nothing written, no extra stages (nfev unchanged)."""
+    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, rtol=1e-9, atol=1e-11)
+    s.step()
+    t_out = np.array([s.t + 1.0, s.t + 2.0])  # after the step
+    out = np.full((2, 3), -7.0)
+    nfev = s.nfev
+    assert s.sample_later(t_out, 0, s.t, out) == 0
+    assert s.sample_into(t_out, 0, s.t, out) == 0
+    s.flush_samples()
+    assert s.nfev == nfev and np.all(out == -7.0)
+
+
 # ------------------------------------------------------------------ the engine's records
 @pytest.fixture(scope="module")
 def incline():
@@ -176,6 +251,22 @@ def test_a_stopped_run_keeps_the_samples_up_to_the_stop(incline, monkeypatch):
     assert np.abs(tr.q[-1]).max() == pytest.approx(1e3, rel=1e-9) or np.abs(tr.v[-1]).max() == (
         pytest.approx(1e3, rel=1e-9)
     )
+
+
+def test_a_run_out_of_steps_keeps_the_samples_of_its_held_steps(incline):
+    """The step budget ends the run between two flushes: the samples of the steps held
+    until then are written, the same as those of the run that goes on."""
+    ctrl = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
+    kw = {"t_final": 10.0, "n_out": 4001, "rtol": 1e-9, "atol": 1e-11}
+    full = pp.simulate(ctrl, Q0, **kw)
+    short = pp.simulate(ctrl, Q0, max_steps=70, **kw)  # more steps than one buffer holds
+    assert full.success and short.status == "integration_failed", short.message
+    inner = slice(1, len(short) - 1)  # the samples strictly inside, before the last one
+    assert len(short) > 100
+    np.testing.assert_array_equal(short.t[inner], full.t[inner])
+    np.testing.assert_array_equal(short.q[inner], full.q[inner])
+    np.testing.assert_array_equal(short.v[inner], full.v[inner])
+    np.testing.assert_array_equal(short.xi[inner], full.xi[inner])
 
 
 def test_records_grow_and_keep_their_rows_in_order():
