@@ -1,4 +1,4 @@
-"""The PID-PBC's recorded signals at N samples in one compiled loop (:mod:`._diagnostics`).
+"""The PID-PBC's recorded signals at N samples in one compiled call (:mod:`._diagnostics`).
 
 Per sample, from ``pin.crba``'s upper triangle, ``pin.computeCoriolisMatrix`` and
 ``pin.computeGeneralizedGravity`` (Pinocchio's velocity order; symmetrised and permuted
@@ -19,6 +19,11 @@ storage functions (eq. (6) [newstofun1]/2),
 :math:`\\tfrac12 (X\\dot q_u + \\dot q_a)^\\top m_{aa} (X\\dot q_u + \\dot q_a)`.
 Without the Coriolis matrix (``with_c`` false: a sampled-data run whose torque is held)
 the terms that need it (tau, S, a) are NaN.
+
+Each step below runs over all N samples at once, on stacks (N, ...) allocated once a call:
+no compiled call and no array view a sample (at 2 DOF a call handing arrays over costs
+about 0.1 us, several times the arithmetic of a sample). The operations of each sample are
+those of the per-sample kernel, in the same order, so the values are the same bit for bit.
 """
 
 from __future__ import annotations
@@ -31,166 +36,187 @@ __all__ = ["batch_signals"]
 
 
 @_njit
-def _lu_inplace(a, x):
-    """Solve a X = x in place (a overwritten by its LU factors, x by X); returns det a.
+def _lu_batch(a, x, det):
+    """Solve a_k X_k = x_k in place for every k (a (N, p, p) overwritten by its LU factors, x
+    (N, p, r) by X_k) and det[k] = det a_k (0, and x_k NaN, where a pivot is exactly 0).
 
-    The arithmetic of :func:`pidpbc_pin._kernels_numba._lu_solve` (partial pivoting, the
-    same operations in the same order) without its two copies.
+    The arithmetic of :func:`pidpbc_pin._kernels_numba._lu_factor_inplace` and
+    ``_lu_apply_inplace`` (partial pivoting, the same operations in the same order),
+    without their copies and pivot array.
     """
-    n = a.shape[0]
-    k = x.shape[1]
-    det = 1.0
-    for c in range(n):
-        p = c
-        big = abs(a[c, c])
-        for r in range(c + 1, n):
-            if abs(a[r, c]) > big:
-                big = abs(a[r, c])
-                p = r
-        if p != c:
-            det = -det
-            for j in range(n):
-                a[c, j], a[p, j] = a[p, j], a[c, j]
-            for j in range(k):
-                x[c, j], x[p, j] = x[p, j], x[c, j]
-        piv = a[c, c]
-        det *= piv
-        if piv == 0.0:
-            for i in range(n):
-                for j in range(k):
-                    x[i, j] = np.nan
-            return 0.0
-        for r in range(c + 1, n):
-            f = a[r, c] / piv
-            if f != 0.0:
-                for j in range(c, n):
-                    a[r, j] -= f * a[c, j]
-                for j in range(k):
-                    x[r, j] -= f * x[c, j]
-    for c in range(n - 1, -1, -1):
-        for j in range(k):
-            acc = x[c, j]
-            for r in range(c + 1, n):
-                acc -= a[c, r] * x[r, j]
-            x[c, j] = acc / a[c, c]
-    return det
+    N, n, r = a.shape[0], a.shape[1], x.shape[2]
+    for k in range(N):
+        d = 1.0
+        singular = False
+        for c in range(n):
+            p = c
+            big = abs(a[k, c, c])
+            for i in range(c + 1, n):
+                if abs(a[k, i, c]) > big:
+                    big = abs(a[k, i, c])
+                    p = i
+            if p != c:
+                d = -d
+                for j in range(n):
+                    a[k, c, j], a[k, p, j] = a[k, p, j], a[k, c, j]
+                for j in range(r):
+                    x[k, c, j], x[k, p, j] = x[k, p, j], x[k, c, j]
+            piv = a[k, c, c]
+            d *= piv
+            if piv == 0.0:
+                x[k, :, :] = np.nan
+                d, singular = 0.0, True
+                break
+            for i in range(c + 1, n):
+                f = a[k, i, c] / piv
+                if f != 0.0:
+                    for j in range(c, n):
+                        a[k, i, j] -= f * a[k, c, j]
+                    for j in range(r):
+                        x[k, i, j] -= f * x[k, c, j]
+        det[k] = d
+        if singular:
+            continue
+        for c in range(n - 1, -1, -1):
+            for j in range(r):
+                acc = x[k, c, j]
+                for i in range(c + 1, n):
+                    acc -= a[k, c, i] * x[k, i, j]
+                x[k, c, j] = acc / a[k, c, c]
 
 
 @_njit
-def _solve_model(Mu, Cp, gp, spring, idx, v, s, cancel, with_c, w, k):
-    """M, C and grad V in the paper's order, then [Y | qdd0 | a] = M^-1 [G | r | -C v - grad V]
-    into R, m_aa^-1 into Ai and X = m_aa^-1 m_au."""
-    gv, M, C, R, m_aa, Ai, X, lu = w[6], w[8], w[9], w[10], w[11], w[12], w[13], w[19]
-    n = Mu.shape[0]
+def _model_terms(Mu, Cp, gp, spring, idx, V, s, cancel, with_c, w):
+    """M, C and grad V in the paper's order, the right sides [G | r | -C v - grad V] and a
+    copy of M to factor (``w``: the stacks of :func:`_batch`)."""
+    gv, M, C, R, lu = w[0], w[1], w[2], w[3], w[4]
+    N, n = V.shape
     m = n - s
-    for i in range(n):
-        pi = idx[i]
-        gv[k, i] = gp[pi] + spring[i]
-        for j in range(n):
-            pj = idx[j]
-            M[i, j] = Mu[pi, pj] if pi <= pj else Mu[pj, pi]
-            C[i, j] = Cp[pi, pj] if with_c else 0.0
-    for i in range(n):
-        for j in range(m):
-            R[i, j] = 1.0 if i == s + j else 0.0
-        acc_i = 0.0
-        for j in range(n):
-            acc_i -= C[i, j] * v[j]
-        R[i, m + 1] = acc_i - gv[k, i]
-        if (not cancel) or i < s:
-            acc_i -= gv[k, i]
-        R[i, m] = acc_i
-        for j in range(n):
-            lu[i, j] = M[i, j]
-    _lu_inplace(lu[:n, :n], R)
-    for i in range(m):
-        for j in range(m):
-            m_aa[i, j] = M[s + i, s + j]
-            lu[i, j] = M[s + i, s + j]
-            Ai[i, j] = 1.0 if i == j else 0.0
-    _lu_inplace(lu[:m, :m], Ai)
-    for i in range(m):
-        for j in range(s):
-            a = 0.0
-            for q in range(m):
-                a += Ai[i, q] * M[s + q, j]
-            X[i, j] = a
+    for k in range(N):
+        for i in range(n):
+            pi = idx[i]
+            gv[k, i] = gp[k, pi] + spring[k, i]
+            for j in range(n):
+                pj = idx[j]
+                M[k, i, j] = Mu[k, pi, pj] if pi <= pj else Mu[k, pj, pi]
+                C[k, i, j] = Cp[k, pi, pj] if with_c else 0.0
+        for i in range(n):
+            for j in range(m):
+                R[k, i, j] = 1.0 if i == s + j else 0.0
+            acc_i = 0.0
+            for j in range(n):
+                acc_i -= C[k, i, j] * V[k, j]
+            R[k, i, m + 1] = acc_i - gv[k, i]
+            if (not cancel) or i < s:
+                acc_i -= gv[k, i]
+            R[k, i, m] = acc_i
+            for j in range(n):
+                lu[k, i, j] = M[k, i, j]
 
 
 @_njit
-def _gain_and_torque(v, z1, s, ke, ka, ku, KP, KI, KD, cancel, with_c, w, k):
-    """y_d, Xdot qdot_u (Mdot = C + C^T), K, det K and tau of eq. (14) [bark], and Y, a."""
-    tau, detk, yd, K, Y, acc, gv = w[0], w[1], w[2], w[3], w[4], w[5], w[6]
-    C, R, Ai, X, T, Xdv = w[9], w[10], w[12], w[13], w[14], w[15]
-    e, GY, rhs, lu = w[16], w[17], w[18], w[19]
-    n = v.shape[0]
+def _coupling_terms(s, w):
+    """m_aa, its inverse Ai and X = m_aa^-1 m_au at every sample."""
+    M, m_aa, Ai, X, lu = w[1], w[5], w[6], w[7], w[8]
+    N, n = M.shape[0], M.shape[1]
+    m = n - s
+    for k in range(N):
+        for i in range(m):
+            for j in range(m):
+                m_aa[k, i, j] = M[k, s + i, s + j]
+                lu[k, i, j] = M[k, s + i, s + j]
+                Ai[k, i, j] = 1.0 if i == j else 0.0
+    _lu_batch(lu, Ai, np.empty(N))
+    for k in range(N):
+        for i in range(m):
+            for j in range(s):
+                a = 0.0
+                for q in range(m):
+                    a += Ai[k, i, q] * M[k, s + q, j]
+                X[k, i, j] = a
+
+
+@_njit
+def _gain_terms(V, Z1, s, ke, ka, ku, KP, KI, KD, w, yd, K):
+    """y_d, e = X qdot_u + qdot_a, K and the right side of K u = -K_P y_d - K_I z_1 - S (with
+    Xdot qdot_u, Xdot = m_aa^-1 (mdot_au - mdot_aa X), Mdot = C + C^T) with a copy of K to
+    factor."""
+    C, R, Ai, X, lu, e, rhs = w[2], w[3], w[6], w[7], w[8], w[9], w[10]
+    N, n = V.shape
     m = n - s
     kd = ka - ku
-    for i in range(m):
-        for j in range(s):
-            a = C[s + i, j] + C[j, s + i]
-            for q in range(m):
-                a -= (C[s + i, s + q] + C[s + q, s + i]) * X[q, j]
-            T[i, j] = a
-    for i in range(m):
-        a = 0.0
-        a2 = 0.0
-        for j in range(s):
-            xd = 0.0
-            for q in range(m):
-                xd += Ai[i, q] * T[q, j]
-            a += xd * v[j]
-            a2 += X[i, j] * v[j]
-        Xdv[i] = a
-        yd[k, i] = kd * a2 + ka * v[s + i]
-        e[i] = a2 + v[s + i]  # X qdot_u + qdot_a
-    for i in range(m):
-        for j in range(m + 1):
-            a = ka * R[s + i, j]
-            for q in range(s):
-                a += kd * X[i, q] * R[q, j]
-            GY[i, j] = a
-    for i in range(m):
-        Si = 0.0
-        for j in range(m):
-            a = ke if i == j else 0.0
+    T = np.empty((m, s))  # mdot_au - mdot_aa X
+    Xdv = np.empty(m)  # Xdot qdot_u
+    GY = np.empty((m, m + 1))  # Gamma [Y | qdd0]
+    for k in range(N):
+        for i in range(m):
+            for j in range(s):
+                a = C[k, s + i, j] + C[k, j, s + i]
+                for q in range(m):
+                    a -= (C[k, s + i, s + q] + C[k, s + q, s + i]) * X[k, q, j]
+                T[i, j] = a
+        for i in range(m):
+            a = 0.0
+            a2 = 0.0
+            for j in range(s):
+                xd = 0.0
+                for q in range(m):
+                    xd += Ai[k, i, q] * T[q, j]
+                a += xd * V[k, j]
+                a2 += X[k, i, j] * V[k, j]
+            Xdv[i] = a
+            yd[k, i] = kd * a2 + ka * V[k, s + i]
+            e[k, i] = a2 + V[k, s + i]
+        for i in range(m):
+            for j in range(m + 1):
+                a = ka * R[k, s + i, j]
+                for q in range(s):
+                    a += kd * X[k, i, q] * R[k, q, j]
+                GY[i, j] = a
+        for i in range(m):
+            Si = 0.0
+            for j in range(m):
+                a = ke if i == j else 0.0
+                for p in range(m):
+                    a += KD[i, p] * GY[p, j]
+                K[k, i, j] = a
+                lu[k, i, j] = a
             for p in range(m):
-                a += KD[i, p] * GY[p, j]
-            K[k, i, j] = a
-            lu[i, j] = a
-        for p in range(m):
-            Si += KD[i, p] * (GY[p, m] + kd * Xdv[p])
-        a = -Si
-        for p in range(m):
-            a -= KP[i, p] * yd[k, p] + KI[i, p] * z1[p]
-        rhs[i, 0] = a
-    detk[k] = _lu_inplace(lu[:m, :m], rhs)
-    for i in range(m):
-        tau[k, i] = (rhs[i, 0] + (gv[k, s + i] if cancel else 0.0)) if with_c else np.nan
-    for i in range(n):
-        acc[k, i] = R[i, m + 1] if with_c else np.nan
-        for j in range(m):
-            Y[k, i, j] = R[i, j]
+                Si += KD[i, p] * (GY[p, m] + kd * Xdv[p])
+            a = -Si
+            for p in range(m):
+                a -= KP[i, p] * yd[k, p] + KI[i, p] * Z1[k, p]
+            rhs[k, i, 0] = a
 
 
 @_njit
-def _quadratic_forms(v, s, w, k):
-    """1/2 qdot_u^T (m_uu - m_au^T X) qdot_u and 1/2 e^T m_aa e, e = X qdot_u + qdot_a."""
-    quad, M, m_aa, X, e = w[7], w[8], w[11], w[13], w[16]
-    m = v.shape[0] - s
-    hu = 0.0
-    for i in range(s):
-        for j in range(s):
-            mus = M[i, j]
-            for q in range(m):
-                mus -= M[s + q, i] * X[q, j]
-            hu += v[i] * mus * v[j]
-    ha = 0.0
-    for i in range(m):
-        for j in range(m):
-            ha += e[i] * m_aa[i, j] * e[j]
-    quad[k, 0] = 0.5 * hu
-    quad[k, 1] = 0.5 * ha
+def _finish(V, s, cancel, with_c, w, out):
+    """tau (the solved K u plus the cancelled grad V_a), a, Y and the two quadratic forms
+    1/2 qdot_u^T (m_uu - m_au^T X) qdot_u and 1/2 e^T m_aa e."""
+    gv, M, R, m_aa, X, e, rhs = w[0], w[1], w[3], w[5], w[7], w[9], w[10]
+    tau, Y, acc, quad = out[0], out[4], out[5], out[7]
+    N, n = V.shape
+    m = n - s
+    for k in range(N):
+        for i in range(m):
+            tau[k, i] = (rhs[k, i, 0] + (gv[k, s + i] if cancel else 0.0)) if with_c else np.nan
+        for i in range(n):
+            acc[k, i] = R[k, i, m + 1] if with_c else np.nan
+            for j in range(m):
+                Y[k, i, j] = R[k, i, j]
+        hu = 0.0
+        for i in range(s):
+            for j in range(s):
+                mus = M[k, i, j]
+                for q in range(m):
+                    mus -= M[k, s + q, i] * X[k, q, j]
+                hu += V[k, i] * mus * V[k, j]
+        ha = 0.0
+        for i in range(m):
+            for j in range(m):
+                ha += e[k, i] * m_aa[k, i, j] * e[k, j]
+        quad[k, 0] = 0.5 * hu
+        quad[k, 1] = 0.5 * ha
 
 
 @_njit
@@ -201,7 +227,7 @@ def _batch(Mu, Cp, gp, spring, idx, V, Z1, params, gains, with_c):
     cancel = params[1] != 0.0
     ke, ka, ku = params[2], params[3], params[4]
     KP, KI, KD = gains[0], gains[1], gains[2]
-    outputs = (
+    out = (
         np.empty((N, m)),  # tau
         np.empty(N),  # det K
         np.empty((N, m)),  # y_d
@@ -211,27 +237,26 @@ def _batch(Mu, Cp, gp, spring, idx, V, Z1, params, gains, with_c):
         np.empty((N, n)),  # grad V
         np.empty((N, 2)),  # the two quadratic forms
     )
-    work = (
-        np.empty((n, n)),  # M
-        np.empty((n, n)),  # C
-        np.empty((n, m + 2)),  # [G | r | -C v - grad V], then M^-1 of it
-        np.empty((m, m)),  # m_aa
-        np.empty((m, m)),  # m_aa^-1
-        np.empty((m, s)),  # X
-        np.empty((m, s)),  # mdot_au - mdot_aa X
-        np.empty(m),  # Xdot qdot_u
-        np.empty(m),  # X qdot_u + qdot_a
-        np.empty((m, m + 1)),  # Gamma [Y | qdd0]
-        np.empty((m, 1)),  # right side, then u
-        np.empty((n, n)),  # LU factors
+    w = (
+        out[6],  # grad V
+        np.empty((N, n, n)),  # M
+        np.empty((N, n, n)),  # C
+        np.empty((N, n, m + 2)),  # [G | r | -C v - grad V], then M^-1 of it
+        np.empty((N, n, n)),  # LU factors of M
+        np.empty((N, m, m)),  # m_aa
+        np.empty((N, m, m)),  # m_aa^-1
+        np.empty((N, m, s)),  # X
+        np.empty((N, m, m)),  # LU factors of m_aa, then of K
+        np.empty((N, m)),  # X qdot_u + qdot_a
+        np.empty((N, m, 1)),  # right side of K u = ..., then u
     )
-    w = outputs + work
-    for k in range(N):
-        Ck = Cp[k] if with_c else Cp[0]
-        _solve_model(Mu[k], Ck, gp[k], spring[k], idx, V[k], s, cancel, with_c, w, k)
-        _gain_and_torque(V[k], Z1[k], s, ke, ka, ku, KP, KI, KD, cancel, with_c, w, k)
-        _quadratic_forms(V[k], s, w, k)
-    return outputs
+    _model_terms(Mu, Cp, gp, spring, idx, V, s, cancel, with_c, w)
+    _lu_batch(w[4], w[3], np.empty(N))
+    _coupling_terms(s, w)
+    _gain_terms(V, Z1, s, ke, ka, ku, KP, KI, KD, w, out[2], out[3])
+    _lu_batch(w[8], w[10], out[1])
+    _finish(V, s, cancel, with_c, w, out)
+    return out
 
 
 def batch_signals(
