@@ -29,8 +29,10 @@ continuous integrator form) instead of a quadrature per sample.
 from __future__ import annotations
 
 import functools
-from collections.abc import Iterable
-from typing import TYPE_CHECKING
+import math
+from collections.abc import Callable, Iterable
+from itertools import repeat
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -50,8 +52,29 @@ NAMES = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
 
 
 def _stack(arrays: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
-    """Pinocchio's per-sample results as one array (concatenate: the cheapest copy)."""
-    return np.concatenate(arrays).reshape(shape) if arrays else np.zeros(shape)
+    """Pinocchio's per-sample results (float64, C-contiguous) as one array of ``shape``.
+
+    Their bytes joined into one buffer (one C loop over the buffers: about a quarter of the
+    cost of ``np.concatenate`` for a thousand 2 x 2 matrices); ``np.concatenate`` for any
+    other layout.
+    """
+    if not arrays:
+        return np.zeros(shape)
+    size = 8 * math.prod(shape)
+    try:
+        buffer = bytearray().join(arrays)  # type: ignore[arg-type]  # ndarrays are buffers
+    except (BufferError, TypeError, ValueError):  # not C-contiguous
+        buffer = None
+    if buffer is None or len(buffer) != size or arrays[0].dtype != np.float64:
+        return np.concatenate(arrays).reshape(shape)
+    return np.frombuffer(buffer, dtype=np.float64).reshape(shape)
+
+
+def _calls(fn: Callable[..., Any], model: Any, data: Any, *columns: Any) -> list[Any]:
+    """``fn(model, data, *row)`` at every row of ``columns`` (one argument each), in one C
+    loop (``map``): no bytecode and no ``append`` a call."""
+    N = len(columns[0])
+    return list(map(fn, repeat(model, N), repeat(data, N), *columns))
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -163,7 +186,8 @@ class SignalBatch:
     # ------------------------------------------------------------------ Pinocchio pass
     def _pinocchio_pass(self, with_c: bool) -> None:
         """``pin.crba`` and gravity (and ``pin.computeCoriolisMatrix``) at every sample,
-        each once: the calls still missing in one loop."""
+        each once: the calls still missing, each function mapped over the samples
+        (:func:`_calls`) and its results joined into one array (:func:`_stack`)."""
         need_m, need_c = self._M is None, with_c and self._C is None
         if not (need_m or need_c):
             return
@@ -175,27 +199,12 @@ class SignalBatch:
         else:
             QP = self.q if inv is None else np.ascontiguousarray(self.q[:, inv])
         VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
-        crba, grav, cor = pin.crba, pin.computeGeneralizedGravity, pin.computeCoriolisMatrix
-        Ms: list[np.ndarray] = []
-        gs: list[np.ndarray] = []
-        Cs: list[np.ndarray] = []
-        if need_m and need_c:
-            for qp, vp in zip(QP, VP, strict=True):
-                Ms.append(crba(model, data, qp))
-                Cs.append(cor(model, data, qp, vp))
-                gs.append(grav(model, data, qp))
-        elif need_m:
-            for qp in QP:
-                Ms.append(crba(model, data, qp))
-                gs.append(grav(model, data, qp))
-        else:
-            for qp, vp in zip(QP, VP, strict=True):
-                Cs.append(cor(model, data, qp, vp))
+        rows = list(QP)  # the row views, made once for every call
         if need_m:
-            self._M = _stack(Ms, (N, n, n))
-            self._g = _stack(gs, (N, n))
+            self._M = _stack(_calls(pin.crba, model, data, rows), (N, n, n))
+            self._g = _stack(_calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
         if need_c:
-            self._C = _stack(Cs, (N, n, n))
+            self._C = _stack(_calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
 
     def _spring(self) -> np.ndarray:
         robot = self.ctrl.robot
@@ -383,10 +392,10 @@ def _potentials(
         order = slice(None) if robot.tangent_index is None else robot.tangent_index
         QU = np.ascontiguousarray(qu[:, order])
         QA = None if qa is None else np.ascontiguousarray(qa[:, order])
-    Vu = np.array([energy(model, data, x) for x in QU], dtype=float).reshape(N) - V00
+    Vu = np.fromiter(map(energy, repeat(model, N), repeat(data, N), QU), float, N) - V00
     Va = None
     if QA is not None:
-        Va = np.array([energy(model, data, x) for x in QA], dtype=float).reshape(N) - V00
+        Va = np.fromiter(map(energy, repeat(model, N), repeat(data, N), QA), float, N) - V00
     if robot.has_springs:
         rest, k = robot.spring_rest, robot.spring_stiffness
         d = q - rest
@@ -436,6 +445,8 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     nodes) and the same acceptance test, with the ``pin.crba`` calls of every node of every
     point in one loop and the sums vectorised over the points; a point whose two rules
     disagree is passed to :meth:`Robot.coupling_potential` (its adaptive quadrature).
+    Each rule's sum runs over its nodes in order, :math:`((w_0 f_0 + w_1 f_1) + w_2 f_2)
+    + \\dots` (``np.add.accumulate``, sequential by definition).
     """
     from .robot import COUPLING_EPSABS, COUPLING_EPSREL, COUPLING_NODES
 
@@ -449,35 +460,47 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     idx = robot.velocity_index
     pa, pu = idx[s:][:, None], idx[:s][None, :]
     ri, ci = np.minimum(pa, pu), np.maximum(pa, pu)  # m_au in crba's upper triangle
-    m_aa = robot.mass_matrix(np.zeros(n))[s:, s:]
-    rules = [_gauss_legendre_01(k) for k in COUPLING_NODES]
-    ts = np.concatenate([t for t, _ in rules])
-    Q: np.ndarray = np.zeros((ts.size, rows.size, n))
-    Q[:, :, :s] = ts[:, None, None] * qu[None]
-    Q = Q.reshape(-1, n)
+    ts, ws, bounds = _coupling_nodes(COUPLING_NODES)
+    Q: np.ndarray = np.zeros((ts.size + 1, rows.size, n))  # the nodes, then q = 0 for m_aa
+    Q[:-1, :, :s] = ts[:, None, None] * qu[None]
+    Q = Q.reshape(-1, n)[: ts.size * rows.size + 1]
     model, data = robot.model, robot.data
     if robot.has_continuous_joints:
         QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(x) for x in Q]
     else:
         inv = robot.tangent_index
         QP = Q if inv is None else np.ascontiguousarray(Q[:, inv])
-    crba = pin.crba
-    Ms = _stack([crba(model, data, x) for x in QP], (len(Q), n, n))
-    blocks = Ms[:, ri, ci].reshape(ts.size, rows.size, m, s)
+    Ms = _stack(_calls(pin.crba, model, data, list(QP)), (len(QP), n, n))
+    aa = idx[s:]
+    # M(0)'s m_aa as Robot.mass_matrix has it (symmetrize_upper: each entry x + 0.0)
+    m_aa = Ms[-1][np.minimum(aa[:, None], aa), np.maximum(aa[:, None], aa)] + 0.0
+    blocks = Ms[:-1, ri, ci].reshape(ts.size, rows.size, m, s)
     f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
-    sums, start = [], 0
-    for t, w in rules:
-        acc = w[0] * f[start]
-        for j in range(1, t.size):
-            acc = acc + w[j] * f[start + j]
-        sums.append(np.linalg.solve(m_aa, acc.T).T)
-        start += t.size
-    coarse, fine = sums
+    terms = ws[:, None, None] * f  # w_j f_j
+    coarse, fine = (
+        np.linalg.solve(m_aa, np.add.accumulate(terms[a:b], axis=0)[-1].T).T for a, b in bounds
+    )
     ok = np.all(np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine), axis=1)
     out[rows[ok]] = fine[ok]
     for r in rows[~ok]:
         out[r] = robot.coupling_potential(q_u[r])
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _coupling_nodes(
+    counts: tuple[int, ...],
+) -> tuple[np.ndarray, np.ndarray, tuple[tuple[int, int], ...]]:
+    """The nodes and weights of the rules ``counts`` on [0, 1] end to end, and each rule's
+    slice (start, stop) of them."""
+    rules = [_gauss_legendre_01(k) for k in counts]
+    stops = np.cumsum([k for k in counts]).tolist()
+    bounds = tuple(zip([0, *stops[:-1]], stops, strict=True))
+    ts = np.concatenate([t for t, _ in rules])
+    ws = np.concatenate([w for _, w in rules])
+    ts.setflags(write=False)
+    ws.setflags(write=False)
+    return ts, ws, bounds
 
 
 def pidpbc_diagnostics(

@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 
@@ -35,19 +35,22 @@ class _Signals:
         self.t, self.q, self.v, self.xi = rec["t"], rec["q"], rec["v"], rec["xi"]
         self.seg, self.aux, self.held, self.w = rec["seg"], rec["aux"], rec["tau"], rec["w"]
         self._cmd: np.ndarray | None = None
-        self._batches: list[tuple[IntArray, SignalBatchLike]] | None = None
+        self._batches: list[tuple[Rows, SignalBatchLike]] | None = None
         self._values: dict[str, FloatArray | None] = {}
         self._dist: tuple[np.ndarray | None] | None = None
 
-    def batches(self) -> list[tuple[IntArray, SignalBatchLike]]:
-        """(rows, signal batch) of each segment; empty unless every controller has one."""
+    def batches(self) -> list[tuple[Rows, SignalBatchLike]]:
+        """(rows, signal batch) of each segment; empty unless every controller has one.
+
+        A segment's samples are consecutive, so its rows are a slice: the batch reads views
+        of the recorded states, and its results are written back without a gather."""
         if self._batches is None:
             self._batches = []
             controllers = self.loop.opts.controllers
             if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
                 for i, c in enumerate(controllers):
-                    rows = np.flatnonzero(self.seg == i)
-                    if rows.size:
+                    rows = _rows(self.seg, i)
+                    if rows is not None:
                         aux = None if self.aux is None else self.aux[rows]
                         batch = cast("SupportsSignalBatch", c).signal_batch(
                             self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
@@ -138,17 +141,20 @@ class _Signals:
         return {name: self._values.get(name) for name in LAZY if name in self._values}
 
     def diagnostics(self, names: Sequence[str]) -> dict[str, FloatArray | None]:
-        """The diagnostics ``names`` (``None`` for a controller that gives none)."""
+        """The diagnostics ``names`` (``None`` for a controller that gives none), with those
+        that come at no extra cost alongside them (:data:`_TOGETHER`: y_d with K and det_K,
+        H_d with U and z1), which the trajectory keeps too."""
         names = [name for name in names if name in DIAGNOSTICS]
         batches = self.batches()
         if batches:
-            tau = self.applied() if "u" in names else None
+            wanted = list(dict.fromkeys(x for name in names for x in _TOGETHER.get(name, (name,))))
+            tau = self.applied() if "u" in wanted else None
             parts = [
-                (rows, batch.values(names, None if tau is None else tau[rows]))
+                (rows, batch.values(wanted, None if tau is None else tau[rows]))
                 for rows, batch in batches
             ]
             merged = _merge(self.N, parts)
-            return {name: merged.get(name) for name in names}
+            return {name: merged.get(name) for name in wanted}
         controllers = self.loop.opts.controllers
         if not all(callable(getattr(c, "diagnostics", None)) for c in controllers):
             return {name: None for name in DIAGNOSTICS}
@@ -166,8 +172,30 @@ class _Signals:
         return {name: out.get(name) for name in DIAGNOSTICS}
 
 
+#: Rows of the samples of one segment: a slice (consecutive samples) or their indices.
+Rows: TypeAlias = "slice | IntArray"
+
+#: Diagnostics computed from the same terms, evaluated together when one is read.
+_TOGETHER = {
+    "y_d": ("y_d", "K", "det_K"),
+    "K": ("y_d", "K", "det_K"),
+    "det_K": ("y_d", "K", "det_K"),
+    "H_d": ("H_d", "U", "z1"),
+    "U": ("H_d", "U", "z1"),
+}
+
+
+def _rows(seg: IntArray, i: int) -> Rows | None:
+    """The rows of segment i (``None`` when it has no sample): a slice when consecutive."""
+    rows = np.flatnonzero(seg == i)
+    if rows.size == 0:
+        return None
+    first, last = int(rows[0]), int(rows[-1])
+    return slice(first, last + 1) if last - first + 1 == rows.size else rows
+
+
 def _merge(
-    N: int, parts: list[tuple[IntArray, Mapping[str, FloatArray | None]]]
+    N: int, parts: list[tuple[Rows, Mapping[str, FloatArray | None]]]
 ) -> dict[str, FloatArray | None]:
     """Per-segment values (rows, {name: array or None}) into arrays over all N samples (NaN
     where no segment gave a value; ``None`` where none did)."""
