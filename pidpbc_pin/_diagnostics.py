@@ -457,24 +457,20 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     if rows.size == 0:
         return out
     qu = q_u[rows]
-    idx = robot.velocity_index
-    pa, pu = idx[s:][:, None], idx[:s][None, :]
-    ri, ci = np.minimum(pa, pu), np.maximum(pa, pu)  # m_au in crba's upper triangle
     ts, ws, bounds = _coupling_nodes(COUPLING_NODES)
-    Q: np.ndarray = np.zeros((ts.size + 1, rows.size, n))  # the nodes, then q = 0 for m_aa
-    Q[:-1, :, :s] = ts[:, None, None] * qu[None]
-    Q = Q.reshape(-1, n)[: ts.size * rows.size + 1]
-    model, data = robot.model, robot.data
+    nodes = (ts[:, None, None] * qu[None]).reshape(-1, s)  # t q_u, node-major
     if robot.has_continuous_joints:
+        Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
+        Q[:-1, :s] = nodes
         QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(x) for x in Q]
-    else:
-        inv = robot.tangent_index
-        QP = Q if inv is None else np.ascontiguousarray(Q[:, inv])
-    Ms = _stack(_calls(pin.crba, model, data, list(QP)), (len(QP), n, n))
-    aa = idx[s:]
+    else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
+        QP = np.zeros((len(nodes) + 1, n))
+        QP[:-1, robot.velocity_index[:s]] = nodes
+    Ms = _stack(_calls(pin.crba, robot.model, robot.data, list(QP)), (len(QP), n, n))
+    au, aa = _coupling_layout(s, tuple(robot.velocity_index.tolist()))
     # M(0)'s m_aa as Robot.mass_matrix has it (symmetrize_upper: each entry x + 0.0)
-    m_aa = Ms[-1][np.minimum(aa[:, None], aa), np.maximum(aa[:, None], aa)] + 0.0
-    blocks = Ms[:-1, ri, ci].reshape(ts.size, rows.size, m, s)
+    m_aa = Ms[-1][aa] + 0.0
+    blocks = Ms[:-1][(slice(None), *au)].reshape(ts.size, rows.size, m, s)
     f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
     terms = ws[:, None, None] * f  # w_j f_j
     coarse, fine = (
@@ -485,6 +481,22 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     for r in rows[~ok]:
         out[r] = robot.coupling_potential(q_u[r])
     return out
+
+
+@functools.lru_cache(maxsize=8)
+def _coupling_layout(
+    s: int, index: tuple[int, ...]
+) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """Where crba's upper triangle holds m_au (m, s) and m_aa (m, m): (rows, columns) in
+    Pinocchio's order, for the coordinates at Pinocchio indices ``index``
+    (:attr:`Robot.velocity_index`, the s unactuated first); read-only."""
+    idx = np.array(index, dtype=np.intp)
+    pa, pu = idx[s:][:, None], idx[:s][None, :]
+    au = (np.minimum(pa, pu), np.maximum(pa, pu))
+    aa = (np.minimum(pa, idx[s:]), np.maximum(pa, idx[s:]))
+    for a in (*au, *aa):
+        a.setflags(write=False)
+    return au, aa
 
 
 @functools.lru_cache(maxsize=8)
