@@ -470,7 +470,7 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     au, aa = _coupling_layout(s, tuple(robot.velocity_index.tolist()))
     # M(0)'s m_aa as Robot.mass_matrix has it (symmetrize_upper: each entry x + 0.0)
     m_aa = Ms[-1][aa] + 0.0
-    blocks = Ms[:-1][(slice(None), *au)].reshape(ts.size, rows.size, m, s)
+    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, rows.size, m, s)
     f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
     terms = ws[:, None, None] * f  # w_j f_j
     coarse, fine = (
