@@ -354,3 +354,63 @@ def test_without_numba_the_numpy_batch_gives_the_same_signals(monkeypatch):
     for key in keys:
         scale = np.abs(compiled[key]).max()
         assert np.abs(got[key] - compiled[key]).max() <= TOL_TWO_WAYS * scale, key
+
+
+def test_signals_read_together_are_kept_and_cost_no_second_evaluation(monkeypatch):
+    """y_d brings K and det_K, H_d brings U and z1: the trajectory keeps them, and reading
+    them afterwards makes no Pinocchio call."""
+    robot = pp.load_model("cart_pendulum_incline")
+    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
+    tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=2.0, n_out=101, setpoints=[(1.0, [-0.3])])
+    counter = _Counter(monkeypatch)
+    _read(tr, "y_d")
+    assert {"y_d", "K", "det_K"} <= set(tr.__dict__) and "H_d" not in tr.__dict__
+    _read(tr, "H_d")
+    assert {"H_d", "U", "z1"} <= set(tr.__dict__) and "tau" not in tr.__dict__
+    counter.take()
+    _read(tr, "K", "det_K", "U", "z1")
+    assert counter.take() == dict.fromkeys(_Counter.NAMES, 0)
+    # and the same values as read one by one on a fresh run
+    fresh = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=2.0, n_out=101, setpoints=[(1.0, [-0.3])])
+    for name in ("U", "det_K", "z1", "K", "y_d", "H_d"):
+        np.testing.assert_array_equal(getattr(fresh, name), getattr(tr, name), err_msg=name)
+
+
+def test_a_segment_is_read_through_a_slice_of_the_records():
+    from pidpbc_pin.simulation.assemble import _rows
+
+    seg = np.array([0, 0, 0, 1, 1, 2])
+    assert _rows(seg, 0) == slice(0, 3) and _rows(seg, 1) == slice(3, 5)
+    assert _rows(seg, 2) == slice(5, 6) and _rows(seg, 3) is None
+    np.testing.assert_array_equal(_rows(np.array([0, 1, 0]), 0), [0, 2])  # not consecutive
+
+
+def test_pinocchio_results_join_into_one_array_as_concatenate_does():
+    rng = np.random.default_rng(7)
+    parts = [rng.normal(size=(3, 3)) for _ in range(5)]
+    got = _diagnostics._stack(parts, (5, 3, 3))
+    np.testing.assert_array_equal(got, np.concatenate(parts).reshape(5, 3, 3))
+    assert got.flags.writeable and got.dtype == np.float64
+    fortran = [np.asfortranarray(p) for p in parts]  # not C-contiguous: concatenate instead
+    np.testing.assert_array_equal(_diagnostics._stack(fortran, (5, 3, 3)), got)
+    assert _diagnostics._stack([], (0, 3, 3)).shape == (0, 3, 3)
+
+
+def test_the_stacked_lu_solves_each_system_and_flags_only_exact_zero_pivots():
+    from pidpbc_pin._signals_numba import _lu_batch
+
+    rng = np.random.default_rng(8)
+    A = rng.normal(size=(4, 3, 3))
+    A[1] = [[0.0, 1.0, 2.0], [1.0, 0.0, 1.0], [2.0, 1.0, 0.0]]  # a zero first pivot: swapped
+    A[2, :, 0] = 0.0  # singular: an exact zero pivot
+    A[3] = np.diag([1e-200, 1e-200, 2.0])  # det underflows to 0, yet the system is regular
+    B = rng.normal(size=(4, 3, 2))
+    a, x, det = A.copy(), B.copy(), np.empty(4)
+    _lu_batch(a, x, det)
+    for k in (0, 1, 3):
+        expected = np.linalg.solve(A[k], B[k])
+        assert np.abs(x[k] - expected).max() <= 1e-12 * np.abs(expected).max(), k
+    for k in (0, 1):
+        assert abs(det[k] - np.linalg.det(A[k])) <= 1e-12 * abs(np.linalg.det(A[k])), k
+    assert det[2] == 0.0 and np.all(np.isnan(x[2]))
+    assert det[3] == 0.0 and np.all(np.isfinite(x[3]))
