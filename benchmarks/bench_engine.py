@@ -12,7 +12,8 @@ taken in this one run (minimum over ``--repeats``):
    reading them a sample against its floor, a bare loop over the recorded states making the
    Pinocchio calls the signals need (``pin.crba``, ``pin.computeCoriolisMatrix``,
    ``pin.computeGeneralizedGravity``, ``pin.computePotentialEnergy`` for V_u(q_u)) and
-   nothing else.
+   nothing else; and how the read splits: the pass of the first three calls, the compiled
+   loop over the samples, and the rest.
 2. **closed loop / bare solve_ivp**: ``simulate(..., n_out=2)`` over
    ``scipy.integrate.solve_ivp(method="DOP853")`` whose vector field makes the same calls
    (``pin.crba``, ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity`` in the
@@ -117,6 +118,25 @@ def _signal_floor(robot: pp.Robot, tr: pp.Trajectory) -> float:
     return time.perf_counter() - t0
 
 
+def _read_parts(tr: pp.Trajectory, repeats: int) -> tuple[float, float]:
+    """Seconds of two parts of reading the signals of ``tr``, each on fresh signal batches of
+    its segments (minimum over ``repeats``): the pass of Pinocchio calls (crba, Coriolis,
+    gravity) and the compiled loop over the samples."""
+    assert isinstance(tr.controller, pp.PIDPBC)
+    best_pass, best_loop = math.inf, math.inf
+    for _ in range(repeats):
+        t_pass = t_loop = 0.0
+        for seg in tr.segments():
+            batch = tr.controller.with_setpoint(seg.q_star[0]).signal_batch(seg.q, seg.v, seg.xi)
+            t0 = time.perf_counter()
+            batch._pinocchio_pass(True)
+            t1 = time.perf_counter()
+            batch._kernel(True, law=True)
+            t_pass, t_loop = t_pass + t1 - t0, t_loop + time.perf_counter() - t1
+        best_pass, best_loop = min(best_pass, t_pass), min(best_loop, t_loop)
+    return best_pass, best_loop
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=9, help="interleaved rounds (min kept)")
@@ -150,7 +170,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     # interleaved rounds, the minimum of each kept: every measure sees the same machine load
     best = {"2": math.inf, "lazy": math.inf, "read": math.inf, "bare": math.inf}
-    best["floor"] = math.inf
+    best["floor"] = best["pass"] = best["loop"] = math.inf
     for _ in range(args.repeats):
         for key, fn in (
             ("2", lambda: run(2)),
@@ -168,6 +188,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if key == "read":
                     tr1001 = res
         best["floor"] = min(best["floor"], _signal_floor(robot, tr1001))
+        t_pass, t_loop = _read_parts(tr1001, 1)
+        best["pass"], best["loop"] = min(best["pass"], t_pass), min(best["loop"], t_loop)
     t2, t1001_lazy, t1001, tb = best["2"], best["lazy"], best["read"], best["bare"]
     print("1. diagnostics of the README's call (1001 samples) over the same run with 2")
     print(
@@ -191,6 +213,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"   reading the signals: {read_us:.2f} us a sample ({N} samples); floor of its "
         f"Pinocchio calls {floor_us:.2f} us a sample ({read_us / floor_us:.2f}x)"
+    )
+    t_pass, t_loop = best["pass"] / N * 1e6, best["loop"] / N * 1e6
+    print(
+        f"   of which the pass of crba, Coriolis, gravity {t_pass:.2f} us, the compiled loop "
+        f"{t_loop:.2f} us, the rest {read_us - t_pass - t_loop:.2f} us (V_u's potential "
+        "energies, V_N at each segment's start, NumPy, on a cold cache after the run)"
     )
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
     print("2. closed loop, 2 samples, over a bare solve_ivp(DOP853) on the same calls")
