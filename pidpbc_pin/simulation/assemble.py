@@ -64,10 +64,8 @@ class _Signals:
             if self.held is not None:
                 self._cmd = self.held
             elif self.batches():
-                tau = np.full((self.N, self.loop.m), np.nan)
-                for rows, batch in self.batches():
-                    tau[rows] = batch.torque()
-                self._cmd = tau
+                pieces = [(rows, batch.torque()) for rows, batch in self.batches()]
+                self._cmd = _join(self.N, pieces, (self.loop.m,))
             else:
                 self._cmd = self._commanded_per_sample()
         return self._cmd
@@ -109,16 +107,19 @@ class _Signals:
         tau = self.applied()
         plant = self.loop.plant
         ok = np.all(np.isfinite(tau), axis=1)
-        qdd = np.full((self.N, self.loop.n), np.nan)
         batches = self.batches()
         if batches and plant.robot is self.loop.opts.ctrl.robot:
             d = self.disturbance()
             force = tau if d is None else tau + d
             extra = None if plant.D is None else -plant.D * self.v
-            for rows, batch in batches:
-                qdd[rows] = batch.acceleration(force[rows], None if extra is None else extra[rows])
+            pieces = [
+                (rows, batch.acceleration(force[rows], None if extra is None else extra[rows]))
+                for rows, batch in batches
+            ]
+            qdd = _join(self.N, pieces, (self.loop.n,))
             qdd[~ok] = np.nan
         else:
+            qdd = np.full((self.N, self.loop.n), np.nan)
             accel = self.loop.pinocchio_acceleration() or plant.acceleration
             for k in np.flatnonzero(ok):
                 qdd[k] = accel(float(self.t[k]), self.q[k], self.v[k], tau[k])
@@ -199,18 +200,31 @@ def _merge(
 ) -> dict[str, FloatArray | None]:
     """Per-segment values (rows, {name: array or None}) into arrays over all N samples (NaN
     where no segment gave a value; ``None`` where none did)."""
-    out: dict[str, FloatArray | None] = {}
+    pieces: dict[str, list[tuple[Rows, np.ndarray]]] = {}
     for rows, values in parts:
         for name, val in values.items():
-            if name not in DIAGNOSTICS:
-                continue
-            out.setdefault(name, None)
-            if val is None:
-                continue
-            val = np.asarray(val, dtype=float)
-            if out[name] is None:
-                out[name] = np.full((N,) + val.shape[1:], np.nan)
-            cast("FloatArray", out[name])[rows] = val  # made above
+            if name in DIAGNOSTICS:
+                got = pieces.setdefault(name, [])
+                if val is not None:
+                    got.append((rows, np.asarray(val, dtype=float)))
+    return {name: _join(N, p, p[0][1].shape[1:]) if p else None for name, p in pieces.items()}
+
+
+def _join(N: int, pieces: list[tuple[Rows, np.ndarray]], tail: tuple[int, ...]) -> np.ndarray:
+    """Per-segment arrays (rows, values of shape (rows, *tail)) as one array over the N
+    samples, NaN where none: one concatenation when the segments' slices tile the samples
+    in order (a run's segments do)."""
+    stop = 0
+    for rows, _ in pieces:
+        if not (isinstance(rows, slice) and rows.start == stop and rows.step is None):
+            break
+        stop = rows.stop
+    else:
+        if pieces and stop == N:
+            return np.concatenate([val for _, val in pieces])
+    out = np.full((N, *tail), np.nan)
+    for rows, val in pieces:
+        out[rows] = val
     return out
 
 
