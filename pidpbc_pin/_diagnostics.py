@@ -453,7 +453,7 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     q_u = np.asarray(q_u, dtype=float)
     N, s, n, m = len(q_u), robot.s, robot.n, robot.m
     out = np.zeros((N, m))
-    rows = np.flatnonzero(np.any(q_u != 0.0, axis=1))  # V_N(0) = 0
+    rows = (q_u != 0.0).any(axis=1).nonzero()[0]  # V_N(0) = 0
     if rows.size == 0:
         return out
     qu = q_u[rows]
@@ -476,7 +476,7 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     coarse, fine = (
         np.linalg.solve(m_aa, np.add.accumulate(terms[a:b], axis=0)[-1].T).T for a, b in bounds
     )
-    ok = np.all(np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine), axis=1)
+    ok = (np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine)).all(axis=1)
     out[rows[ok]] = fine[ok]
     for r in rows[~ok]:
         out[r] = robot.coupling_potential(q_u[r])

@@ -106,7 +106,7 @@ class _Signals:
             return cast("FloatArray", self._values["qdd"])  # set below, never None
         tau = self.applied()
         plant = self.loop.plant
-        ok = np.all(np.isfinite(tau), axis=1)
+        ok = np.isfinite(tau).all(axis=1)
         batches = self.batches()
         if batches and plant.robot is self.loop.opts.ctrl.robot:
             d = self.disturbance()
@@ -188,7 +188,7 @@ _TOGETHER = {
 
 def _rows(seg: IntArray, i: int) -> Rows | None:
     """The rows of segment i (``None`` when it has no sample): a slice when consecutive."""
-    rows = np.flatnonzero(seg == i)
+    rows = (seg == i).nonzero()[0]
     if rows.size == 0:
         return None
     first, last = int(rows[0]), int(rows[-1])
