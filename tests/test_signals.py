@@ -414,3 +414,17 @@ def test_the_stacked_lu_solves_each_system_and_flags_only_exact_zero_pivots():
         assert abs(det[k] - np.linalg.det(A[k])) <= 1e-12 * abs(np.linalg.det(A[k])), k
     assert det[2] == 0.0 and np.all(np.isnan(x[2]))
     assert det[3] == 0.0 and np.all(np.isfinite(x[3]))
+
+
+def test_segment_pieces_join_over_all_samples_with_nan_where_none():
+    from pidpbc_pin.simulation.assemble import _join
+
+    a, b = np.arange(6.0).reshape(3, 2), -np.arange(4.0).reshape(2, 2)
+    tiled = _join(5, [(slice(0, 3), a), (slice(3, 5), b)], (2,))
+    np.testing.assert_array_equal(tiled, np.vstack([a, b]))
+    gap = _join(6, [(slice(0, 3), a), (slice(4, 6), b)], (2,))  # row 3: no segment
+    np.testing.assert_array_equal(gap[[0, 1, 2, 4, 5]], np.vstack([a, b]))
+    assert np.all(np.isnan(gap[3]))
+    indexed = _join(5, [(np.array([0, 2, 4]), a), (np.array([1, 3]), b)], (2,))
+    np.testing.assert_array_equal(indexed[[0, 2, 4]], a)
+    np.testing.assert_array_equal(indexed[[1, 3]], b)
