@@ -6,7 +6,8 @@ diagnostics of ``PIDPBC.y_d``, ``nonlinear_gain`` (eq. (15) [bark0]), ``lyapunov
 evaluated over the N samples of one constant-set-point segment from **one** pass of Pinocchio
 calls a sample: ``pin.crba`` and ``pin.computeGeneralizedGravity`` (plus
 ``pin.computeCoriolisMatrix`` when the torque or the acceleration is asked for, and one or two
-``pin.computePotentialEnergy`` when H_d or U is), feeding one compiled loop over the samples
+``pin.computePotentialEnergy`` when H_d or U is), each function mapped over the samples and
+its results joined into one array, feeding one compiled call over the samples
 (:mod:`pidpbc_pin._signals_numba`; vectorised NumPy without Numba). The terms the signals
 share are computed once: :math:`M`, :math:`X = m_{aa}^{-1} m_{au}`, :math:`M^{-1} G`,
 :math:`y_d`, and the two quadratic forms of the storage functions, from which
