@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 
@@ -35,19 +35,22 @@ class _Signals:
         self.t, self.q, self.v, self.xi = rec["t"], rec["q"], rec["v"], rec["xi"]
         self.seg, self.aux, self.held, self.w = rec["seg"], rec["aux"], rec["tau"], rec["w"]
         self._cmd: np.ndarray | None = None
-        self._batches: list[tuple[IntArray, SignalBatchLike]] | None = None
+        self._batches: list[tuple[Rows, SignalBatchLike]] | None = None
         self._values: dict[str, FloatArray | None] = {}
         self._dist: tuple[np.ndarray | None] | None = None
 
-    def batches(self) -> list[tuple[IntArray, SignalBatchLike]]:
-        """(rows, signal batch) of each segment; empty unless every controller has one."""
+    def batches(self) -> list[tuple[Rows, SignalBatchLike]]:
+        """(rows, signal batch) of each segment; empty unless every controller has one.
+
+        A segment's samples are consecutive, so its rows are a slice: the batch reads views
+        of the recorded states, and its results are written back without a gather."""
         if self._batches is None:
             self._batches = []
             controllers = self.loop.opts.controllers
             if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
                 for i, c in enumerate(controllers):
-                    rows = np.flatnonzero(self.seg == i)
-                    if rows.size:
+                    rows = _rows(self.seg, i)
+                    if rows is not None:
                         aux = None if self.aux is None else self.aux[rows]
                         batch = cast("SupportsSignalBatch", c).signal_batch(
                             self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
@@ -61,10 +64,8 @@ class _Signals:
             if self.held is not None:
                 self._cmd = self.held
             elif self.batches():
-                tau = np.full((self.N, self.loop.m), np.nan)
-                for rows, batch in self.batches():
-                    tau[rows] = batch.torque()
-                self._cmd = tau
+                pieces = [(rows, batch.torque()) for rows, batch in self.batches()]
+                self._cmd = _join(self.N, pieces, (self.loop.m,))
             else:
                 self._cmd = self._commanded_per_sample()
         return self._cmd
@@ -105,17 +106,20 @@ class _Signals:
             return cast("FloatArray", self._values["qdd"])  # set below, never None
         tau = self.applied()
         plant = self.loop.plant
-        ok = np.all(np.isfinite(tau), axis=1)
-        qdd = np.full((self.N, self.loop.n), np.nan)
+        ok = np.isfinite(tau).all(axis=1)
         batches = self.batches()
         if batches and plant.robot is self.loop.opts.ctrl.robot:
             d = self.disturbance()
             force = tau if d is None else tau + d
             extra = None if plant.D is None else -plant.D * self.v
-            for rows, batch in batches:
-                qdd[rows] = batch.acceleration(force[rows], None if extra is None else extra[rows])
+            pieces = [
+                (rows, batch.acceleration(force[rows], None if extra is None else extra[rows]))
+                for rows, batch in batches
+            ]
+            qdd = _join(self.N, pieces, (self.loop.n,))
             qdd[~ok] = np.nan
         else:
+            qdd = np.full((self.N, self.loop.n), np.nan)
             accel = self.loop.pinocchio_acceleration() or plant.acceleration
             for k in np.flatnonzero(ok):
                 qdd[k] = accel(float(self.t[k]), self.q[k], self.v[k], tau[k])
@@ -138,17 +142,20 @@ class _Signals:
         return {name: self._values.get(name) for name in LAZY if name in self._values}
 
     def diagnostics(self, names: Sequence[str]) -> dict[str, FloatArray | None]:
-        """The diagnostics ``names`` (``None`` for a controller that gives none)."""
+        """The diagnostics ``names`` (``None`` for a controller that gives none), with those
+        that come at no extra cost alongside them (:data:`_TOGETHER`: y_d with K and det_K,
+        H_d with U and z1), which the trajectory keeps too."""
         names = [name for name in names if name in DIAGNOSTICS]
         batches = self.batches()
         if batches:
-            tau = self.applied() if "u" in names else None
+            wanted = list(dict.fromkeys(x for name in names for x in _TOGETHER.get(name, (name,))))
+            tau = self.applied() if "u" in wanted else None
             parts = [
-                (rows, batch.values(names, None if tau is None else tau[rows]))
+                (rows, batch.values(wanted, None if tau is None else tau[rows]))
                 for rows, batch in batches
             ]
             merged = _merge(self.N, parts)
-            return {name: merged.get(name) for name in names}
+            return {name: merged.get(name) for name in wanted}
         controllers = self.loop.opts.controllers
         if not all(callable(getattr(c, "diagnostics", None)) for c in controllers):
             return {name: None for name in DIAGNOSTICS}
@@ -166,23 +173,58 @@ class _Signals:
         return {name: out.get(name) for name in DIAGNOSTICS}
 
 
+#: Rows of the samples of one segment: a slice (consecutive samples) or their indices.
+Rows: TypeAlias = "slice | IntArray"
+
+#: Diagnostics computed from the same terms, evaluated together when one is read.
+_TOGETHER = {
+    "y_d": ("y_d", "K", "det_K"),
+    "K": ("y_d", "K", "det_K"),
+    "det_K": ("y_d", "K", "det_K"),
+    "H_d": ("H_d", "U", "z1"),
+    "U": ("H_d", "U", "z1"),
+}
+
+
+def _rows(seg: IntArray, i: int) -> Rows | None:
+    """The rows of segment i (``None`` when it has no sample): a slice when consecutive."""
+    rows = (seg == i).nonzero()[0]
+    if rows.size == 0:
+        return None
+    first, last = int(rows[0]), int(rows[-1])
+    return slice(first, last + 1) if last - first + 1 == rows.size else rows
+
+
 def _merge(
-    N: int, parts: list[tuple[IntArray, Mapping[str, FloatArray | None]]]
+    N: int, parts: list[tuple[Rows, Mapping[str, FloatArray | None]]]
 ) -> dict[str, FloatArray | None]:
     """Per-segment values (rows, {name: array or None}) into arrays over all N samples (NaN
     where no segment gave a value; ``None`` where none did)."""
-    out: dict[str, FloatArray | None] = {}
+    pieces: dict[str, list[tuple[Rows, np.ndarray]]] = {}
     for rows, values in parts:
         for name, val in values.items():
-            if name not in DIAGNOSTICS:
-                continue
-            out.setdefault(name, None)
-            if val is None:
-                continue
-            val = np.asarray(val, dtype=float)
-            if out[name] is None:
-                out[name] = np.full((N,) + val.shape[1:], np.nan)
-            cast("FloatArray", out[name])[rows] = val  # made above
+            if name in DIAGNOSTICS:
+                got = pieces.setdefault(name, [])
+                if val is not None:
+                    got.append((rows, np.asarray(val, dtype=float)))
+    return {name: _join(N, p, p[0][1].shape[1:]) if p else None for name, p in pieces.items()}
+
+
+def _join(N: int, pieces: list[tuple[Rows, np.ndarray]], tail: tuple[int, ...]) -> np.ndarray:
+    """Per-segment arrays (rows, values of shape (rows, *tail)) as one array over the N
+    samples, NaN where none: one concatenation when the segments' slices tile the samples
+    in order (a run's segments do)."""
+    stop = 0
+    for rows, _ in pieces:
+        if not (isinstance(rows, slice) and rows.start == stop and rows.step is None):
+            break
+        stop = rows.stop
+    else:
+        if pieces and stop == N:
+            return np.concatenate([val for _, val in pieces])
+    out = np.full((N, *tail), np.nan)
+    for rows, val in pieces:
+        out[rows] = val
     return out
 
 
