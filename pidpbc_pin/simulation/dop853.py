@@ -133,8 +133,8 @@ def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
 
 
 @_njit
-def _keep(P, S, R, m, K, y_old, y, h, t_old, k, j):  # pragma: no cover - compiled
-    """Step m held: P[m] = (K, y_old, y) by rows, S[m] = (h, t_old), R[m] = (k, j)."""
+def _keep(P, S, m, K, y_old, y, h, t_old, k, j):  # pragma: no cover - compiled
+    """Step m held: P[m] = (K, y_old, y) by rows, S[m] = (h, t_old, k, j)."""
     nk = K.shape[0]
     for r in range(nk):
         for i in range(K.shape[1]):
@@ -144,15 +144,16 @@ def _keep(P, S, R, m, K, y_old, y, h, t_old, k, j):  # pragma: no cover - compil
         P[m, nk + 1, i] = y[i]
     S[m, 0] = h
     S[m, 1] = t_old
-    R[m, 0] = k
-    R[m, 1] = j
+    S[m, 2] = k
+    S[m, 3] = j
 
 
 @_njit
-def _fill_steps(DK, P, S, R, t_out, out):  # pragma: no cover - compiled
+def _fill_steps(DK, P, S, t_out, out):  # pragma: no cover - compiled
     """The samples of several steps: for step j, P[j] holds its stages K (rows 0 to 15),
-    y_old and y (rows 16, 17), DK[j] = D @ K, S[j] = (h, t_old) and R[j] = (k, k_end);
-    out[k:k_end] are its interpolant (as :func:`_dense_values`) at t_out[k:k_end]."""
+    y_old and y (rows 16, 17), DK[j] = D @ K and S[j] = (h, t_old, k, k_end) (the rows as
+    exact floats); out[k:k_end] are its interpolant (as :func:`_dense_values`) at
+    t_out[k:k_end]."""
     n = P.shape[2]
     F = np.empty((DK.shape[1] + 3, n))
     row = P.shape[1] - 2
@@ -160,7 +161,7 @@ def _fill_steps(DK, P, S, R, t_out, out):  # pragma: no cover - compiled
         h, t_old = S[j, 0], S[j, 1]
         y_old = P[j, row]
         _coefficients(F, DK[j], P[j], h, y_old, P[j, row + 1])
-        for k in range(R[j, 0], R[j, 1]):
+        for k in range(int(S[j, 2]), int(S[j, 3])):
             x = (t_out[k] - t_old) / h  # h = t - t_old, scipy's DenseOutput.h
             for i in range(n):
                 out[k, i] = _interpolant(F, y_old, x, i)
@@ -337,17 +338,25 @@ class LeanDOP853(DOP853):
         will write. ``t_out`` is read once (keep it unchanged while sampling into it) and
         ``out`` written at the flush.
         """
-        if not self._lean or self.t == self.t_old:
-            return self._sample_scipy(t_out, k, t_hi, out)
         pend = self._pending
-        if t_out is not pend.source:
+        if t_out is not pend.source:  # a new grid (the lean path alone reads one)
+            if not self._lean:
+                return self._sample_scipy(t_out, k, t_hi, out)
             pend.read(t_out)
+        if self.t == self.t_old:
+            return self._sample_scipy(t_out, k, t_hi, out)
         j = bisect.bisect_right(pend.times, t_hi, k)
         if j > k:
-            if t_out is not pend.t_out or out is not pend.out:
+            if out is not pend.out or t_out is not pend.t_out:
                 pend.into(t_out, out)
             self._extra_stages()
-            pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
+            # the step held (pend.hold inlined: one compiled call a step)
+            m = pend.m
+            _keep(pend.blocks, pend.scalars, m, self.K_extended, self.y_old, self.y,
+                  self.h_previous, self.t_old, k, j)  # fmt: skip
+            pend.m = m = m + 1
+            if m == pend.CAPACITY:
+                pend.flush()
         return j
 
     def flush_samples(self) -> None:
@@ -366,8 +375,8 @@ class LeanDOP853(DOP853):
 
 class _Pending:
     """The steps of :meth:`LeanDOP853.sample_later` whose samples are not written yet: per
-    step its stages K and ends (y_old, y) in one (18, n) block, (h, t_old) and (k, k_end),
-    in arrays made at the first step held."""
+    step its stages K and ends (y_old, y) in one (18, n) block and (h, t_old, k, k_end), in
+    arrays made when the first destination is set."""
 
     #: steps held at most (their blocks stay in the cache; a flush writes them all)
     CAPACITY = 32
@@ -376,8 +385,7 @@ class _Pending:
         self.D, self.n_k, self.n = D, D.shape[1], n
         self.m = 0  # steps held, in the first m entries of:
         self.blocks = np.empty((0, self.n_k + 2, n))  # (K, y_old, y) a step
-        self.scalars = np.empty((0, 2))  # (h, t_old)
-        self.rows = np.empty((0, 2), dtype=np.intp)  # (k, k_end)
+        self.scalars = np.empty((0, 4))  # (h, t_old, k, k_end)
         self.t_out: np.ndarray | None = None  # where the steps held write
         self.out: np.ndarray | None = None
         self.source: np.ndarray | None = None  # the times of sample_later, as floats
@@ -392,6 +400,9 @@ class _Pending:
         if t_out is not self.t_out or out is not self.out:
             self.flush()
             self.t_out, self.out = t_out, out
+        if self.blocks.shape[0] == 0:  # the first destination: the arrays of the steps
+            self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
+            self.scalars = np.empty((self.CAPACITY, 4))
 
     def hold(
         self,
@@ -403,14 +414,10 @@ class _Pending:
         k: int,
         j: int,
     ) -> None:
-        """Keep the step (flushing when :attr:`CAPACITY` steps are held)."""
-        m = self.m
-        if self.blocks.shape[0] == 0:  # the first step held
-            self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
-            self.scalars = np.empty((self.CAPACITY, 2))
-            self.rows = np.empty((self.CAPACITY, 2), dtype=np.intp)
-        _keep(self.blocks, self.scalars, self.rows, m, K, y_old, y, h, t_old, k, j)
-        self.m = m + 1
+        """Keep the step (flushing when :attr:`CAPACITY` steps are held); after
+        :meth:`into`."""
+        _keep(self.blocks, self.scalars, self.m, K, y_old, y, h, t_old, k, j)
+        self.m += 1
         if self.m == self.CAPACITY:
             self.flush()
 
@@ -423,5 +430,5 @@ class _Pending:
         # np.dot(D, K) of each step: matmul makes the same BLAS call (gemm; gemv where
         # n = 1) with the same arguments for every (16, n) block, one after the other
         DK = np.matmul(self.D, P[:, : self.n_k])
-        _fill_steps(DK, P, self.scalars[:m], self.rows[:m], self.t_out, self.out)
+        _fill_steps(DK, P, self.scalars[:m], self.t_out, self.out)
         self.m = 0
