@@ -2,8 +2,8 @@
 
 The continuous engine writes the state at each output time straight into the records, from
 the 7th-order interpolant of the DOP853 step covering it (:meth:`LeanDOP853.sample_later`:
-the steps held, their three extra evaluations and their rows made in one pass at the
-flush; :meth:`LeanDOP853.sample_into` at once); the values must be those of
+the step's three extra evaluations at once, the rows of the steps held written in one pass
+at the flush; :meth:`LeanDOP853.sample_into` at once); the values must be those of
 ``dense_output()(t)`` bit for bit, with the same three extra evaluations a step, on every
 way out of a run, and a run's samples those of
 ``scipy.integrate.solve_ivp(..., t_eval=...)`` on the same vector field. :class:`Records`
@@ -171,45 +171,6 @@ def test_a_step_without_samples_makes_no_evaluations():
     assert s.sample_into(t_out, 0, s.t, out) == 0
     s.flush_samples()
     assert s.nfev == nfev and np.all(out == -7.0)
-
-
-def test_sample_later_evaluates_the_extra_stages_at_the_flush_at_the_points_of_the_step():
-    """The field is called at the flush, three times a step held, at the very points (t, y)
-    where dense_output() calls it inside the step, in the same order; nfev counts them when
-    the step is held (scipy's count step by step)."""
-    calls: list[tuple[float, bytes]] = []
-
-    def field(t, y):
-        calls.append((t, y.tobytes()))
-        return _forced_pendulum(t, y)
-
-    kw = {"rtol": 1e-9, "atol": 1e-11}
-    y0 = np.array([1.0, 0.0, 0.5])
-    a = LeanDOP853(field, 0.0, y0, 5.0, **kw)
-    b = LeanDOP853(field, 0.0, y0, 5.0, **kw)
-    t_out = _sample_grid(0.0, 5.0, 60, seed=3)
-    out = np.full((t_out.size, 3), np.nan)
-    expected: list[tuple[float, bytes]] = []
-    k = held = 0
-    while a.status == "running" and held < 5:
-        a.step()
-        b.step()
-        k_end = int(np.searchsorted(t_out, a.t, side="right"))
-        before = len(calls)
-        if k_end > k:
-            a.dense_output()
-            assert len(calls) == before + 3
-            expected += calls[before:]  # a's three extra evaluations
-            del calls[before:]
-            held += 1
-        n_calls = len(calls)
-        assert b.sample_later(t_out, k, b.t, out) == k_end
-        assert len(calls) == n_calls  # nothing evaluated while held
-        assert a.nfev == b.nfev
-        k = k_end
-    assert held == 5 and b._pending.m == 5
-    b.flush_samples()
-    assert calls[-15:] == expected
 
 
 # ------------------------------------------------------------------ the engine's records

@@ -33,14 +33,13 @@ vector field) are ``np.dot(D, K)`` and one compiled call, and the interpolant
     + (1-\\theta)(F_3 + \\dots)))), \\qquad \\theta = (t - t_{old}) / h,
 
 is evaluated at all the times of a step in one compiled call. Sampling a run
-(:meth:`LeanDOP853.sample_later`) keeps each step that holds samples (its stages K, y_old,
-y, h: one compiled copy) and counts its three extra evaluations; when the caller flushes
-(:meth:`LeanDOP853.flush_samples`) or 32 steps are kept, the extra stages of every step
-kept are evaluated one after the other (each from its own stages, so the same points and
-values as in the step), then ``np.dot(D, K)`` for each and one compiled call for their
-coefficients and values. Between two steps the solver then runs nothing but the method's
-own stages: measured on the Sec. 6.2 run (1001 samples, 163 steps with samples), an extra
-evaluation costs 5.4 us there against 6.1 us inside each step.
+(:meth:`LeanDOP853.sample_later`) makes the three extra evaluations in the step that holds
+samples and keeps the step (K, y_old, y, h); the arithmetic of the steps kept, ``np.dot(D,
+K)`` for each and one compiled call for their coefficients and values, runs when the
+caller flushes (:meth:`LeanDOP853.flush_samples`) or 32 steps are kept: the same numbers,
+without a matrix product and a compiled call between every two steps, which also slowed
+the steps that followed them (measured on the Sec. 6.2 run, 1001 samples: the steps took
+0.6-0.9 ms more than with 2 samples when each step with samples made its own, none now).
 
 Why the sums stay in NumPy's products: the error estimate is a difference of nearly equal
 stage sums (at rtol = 1e-9 its terms are about 1e9 times the result), so a sum taken in
@@ -135,15 +134,14 @@ def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
 
 @_njit
 def _keep(P, S, m, K, y_old, y, h, t_old, k, j):  # pragma: no cover - compiled
-    """Step m held: P[m] = (K, ..., y_old, y) by rows (K's rows first, the ends last: rows
-    -2 and -1), S[m] = (h, t_old, k, j)."""
-    for r in range(K.shape[0]):
+    """Step m held: P[m] = (K, y_old, y) by rows, S[m] = (h, t_old, k, j)."""
+    nk = K.shape[0]
+    for r in range(nk):
         for i in range(K.shape[1]):
             P[m, r, i] = K[r, i]
-    row = P.shape[1] - 2
     for i in range(y.shape[0]):
-        P[m, row, i] = y_old[i]
-        P[m, row + 1, i] = y[i]
+        P[m, nk, i] = y_old[i]
+        P[m, nk + 1, i] = y[i]
     S[m, 0] = h
     S[m, 1] = t_old
     S[m, 2] = k
@@ -213,7 +211,7 @@ class LeanDOP853(DOP853):
             (s, self._kt[s], np.array(a[:s], dtype=float), float(c))
             for s, (a, c) in enumerate(zip(self.A_EXTRA, self.C_EXTRA, strict=True), n_st + 1)
         ]
-        self._pending = _Pending(self.D, self.n, self._extra)
+        self._pending = _Pending(self.D, self.n)
         atol = np.asarray(self.atol, dtype=float)
         self._atol = np.full(self.n, float(atol)) if atol.ndim == 0 else atol.copy()
         self._rtol = float(self.rtol)
@@ -297,14 +295,14 @@ class LeanDOP853(DOP853):
     def _dense_output_impl(self) -> Dop853DenseOutput:
         if not self._lean:
             return super()._dense_output_impl()
-        self._step_extra_stages()
+        self._extra_stages()
         K = self.K_extended
         F = np.empty((self.D.shape[0] + 3, self.n))
         _dense_coefficients(F, self.D.dot(K), K, self.h_previous, self.y_old, self.y)
         return LeanDop853DenseOutput(self.t_old, self.t, self.y_old, F)
 
-    def _step_extra_stages(self) -> None:
-        """The three extra stages of the last step into ``K_extended`` (three counts)."""
+    def _extra_stages(self) -> None:
+        """The three extra stages of the dense output into ``K_extended`` (three counts)."""
         K, h, t_old, y_old = self.K_extended, self.h_previous, self.t_old, self.y_old
         fun = self._raw_fun
         self.nfev += len(self._extra)
@@ -312,25 +310,6 @@ class LeanDOP853(DOP853):
             dy = kt.dot(a)
             _add_scaled(dy, h, y_old)
             K[s] = fun(t_old + c * h, dy)  # scipy's np.asarray, by the row's assignment
-
-    def _extra_stages(self) -> None:
-        """The three extra stages of every step held by :meth:`sample_later` into its block
-        (counted in ``nfev`` when the step was held): each step's stage sums, rows and
-        times as :meth:`_step_extra_stages` makes them, one step after the other."""
-        pend = self._pending
-        fun = self._raw_fun
-        steps = pend.scalars[: pend.m, :2].tolist()  # (h, t_old) as floats
-        for (h, t_old), (block, y_old, stages) in zip(steps, pend.kits, strict=False):
-            for s, kt, a, c in stages:
-                dy = kt.dot(a)
-                _add_scaled(dy, h, y_old)
-                block[s] = fun(t_old + c * h, dy)
-
-    def _write_held(self) -> None:
-        """The rows of the steps held: their extra stages, then their samples."""
-        if self._pending.m:
-            self._extra_stages()
-            self._pending.flush()
 
     def sample_into(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """The dense output of the last step written into rows: ``out[j] = y(t_out[j])`` for
@@ -344,27 +323,20 @@ class LeanDOP853(DOP853):
             return self._sample_scipy(t_out, k, t_hi, out)
         j = k + int(np.searchsorted(t_out[k:], t_hi, side="right"))
         if j > k:
-            self._write_held()
+            self._pending.into(t_out, out)
+            self._extra_stages()
             pend = self._pending
-            pend.into(t_out, out)
-            self._step_extra_stages()
             pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
             pend.flush()
         return j
 
     def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
-        """:meth:`sample_into` with the rows written later: the step's stages, ends and
-        times are kept (its three extra evaluations counted in ``nfev`` now), and at the
-        next :meth:`flush_samples` (or when :attr:`_Pending.CAPACITY` steps are held) the
-        extra evaluations of every step held, then ``np.dot(D, K)`` and the interpolant,
-        one step after the other (a call into other arrays writes the steps held first).
-        Returns the j after the last row it will write. ``t_out`` is read once (keep it
-        unchanged while sampling into it) and ``out`` written at the flush.
-
-        The same evaluations, values and rows as :meth:`sample_into`, later: the stages of a
-        step depend on its own numbers only. Among the steps, the vector field is
-        evaluated at the points of the method alone; the extra ones run together, on a warm
-        cache.
+        """:meth:`sample_into` with the rows written later: the three extra evaluations of
+        the step now, the arithmetic (``np.dot(D, K)`` and the interpolant) at the next
+        :meth:`flush_samples` for every step held, one after the other, in one compiled
+        call (a call into other arrays flushes first). Returns the j after the last row it
+        will write. ``t_out`` is read once (keep it unchanged while sampling into it) and
+        ``out`` written at the flush.
         """
         pend = self._pending
         if t_out is not pend.source:  # a new grid (the lean path alone reads one)
@@ -376,20 +348,20 @@ class LeanDOP853(DOP853):
         j = bisect.bisect_right(pend.times, t_hi, k)
         if j > k:
             if out is not pend.out or t_out is not pend.t_out:
-                self._write_held()
                 pend.into(t_out, out)
-            self.nfev += len(self._extra)  # the extra stages it owes, made at the flush
+            self._extra_stages()
+            # the step held (pend.hold inlined: one compiled call a step)
             m = pend.m
-            _keep(pend.blocks, pend.scalars, m, self.K, self.y_old, self.y,
+            _keep(pend.blocks, pend.scalars, m, self.K_extended, self.y_old, self.y,
                   self.h_previous, self.t_old, k, j)  # fmt: skip
             pend.m = m = m + 1
             if m == pend.CAPACITY:
-                self._write_held()
+                pend.flush()
         return j
 
     def flush_samples(self) -> None:
         """Write the rows of the steps held by :meth:`sample_later`."""
-        self._write_held()
+        self._pending.flush()
 
     def _sample_scipy(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """The samples of the step from scipy's own ``dense_output()``."""
@@ -403,21 +375,17 @@ class LeanDOP853(DOP853):
 
 class _Pending:
     """The steps of :meth:`LeanDOP853.sample_later` whose samples are not written yet: per
-    step one (18, n) block (rows 0 to 12 its stages, 13 to 15 the extra stages of the dense
-    output once made, 16 and 17 its ends y_old and y) and (h, t_old, k, k_end), in arrays
-    made when the first destination is set."""
+    step its stages K and ends (y_old, y) in one (18, n) block and (h, t_old, k, k_end), in
+    arrays made when the first destination is set."""
 
     #: steps held at most (their blocks stay in the cache; a flush writes them all)
     CAPACITY = 32
 
-    def __init__(self, D: np.ndarray, n: int, extra: list[tuple[int, Any, np.ndarray, float]]):
-        self.D, self.n_k, self.n, self.extra = D, D.shape[1], n, extra
+    def __init__(self, D: np.ndarray, n: int) -> None:
+        self.D, self.n_k, self.n = D, D.shape[1], n
         self.m = 0  # steps held, in the first m entries of:
         self.blocks = np.empty((0, self.n_k + 2, n))  # (K, y_old, y) a step
         self.scalars = np.empty((0, 4))  # (h, t_old, k, k_end)
-        #: per block: (the block, its y_old row, its extra stages (row, K[:row].T, a, c))
-        self.kits: list[tuple[np.ndarray, np.ndarray, list[tuple[int, Any, np.ndarray, float]]]]
-        self.kits = []
         self.t_out: np.ndarray | None = None  # where the steps held write
         self.out: np.ndarray | None = None
         self.source: np.ndarray | None = None  # the times of sample_later, as floats
@@ -428,17 +396,13 @@ class _Pending:
         self.source, self.times = t_out, t_out.tolist()
 
     def into(self, t_out: np.ndarray, out: np.ndarray) -> None:
-        """The next step held writes out[k:j] at t_out[k:j] (the steps held before are
-        written: the caller flushes first)."""
-        self.t_out, self.out = t_out, out
+        """The next step held writes out[k:j] at t_out[k:j] (other arrays: flush first)."""
+        if t_out is not self.t_out or out is not self.out:
+            self.flush()
+            self.t_out, self.out = t_out, out
         if self.blocks.shape[0] == 0:  # the first destination: the arrays of the steps
-            P = self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
+            self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
             self.scalars = np.empty((self.CAPACITY, 4))
-            # the operands of each block's extra stages, made once (the layout of K[:s].T)
-            self.kits = [
-                (P[m], P[m, -2], [(s, P[m, :s].T, a, c) for s, _, a, c in self.extra])
-                for m in range(self.CAPACITY)
-            ]
 
     def hold(
         self,
