@@ -71,11 +71,27 @@ def _stack(arrays: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
     return np.frombuffer(buffer, dtype=np.float64).reshape(shape)
 
 
-def _calls(fn: Callable[..., Any], model: Any, data: Any, *columns: Any) -> list[Any]:
-    """``fn(model, data, *row)`` at every row of ``columns`` (one argument each), in one C
-    loop (``map``): no bytecode and no ``append`` a call."""
+def _calls(
+    fn: Callable[..., Any], model: Any, data: Any, *columns: Any, last: tuple[Any, ...] = ()
+) -> list[Any]:
+    """``fn(model, data, *row, *last)`` at every row of ``columns`` (one argument each), in
+    one C loop (``map``): no bytecode and no ``append`` a call."""
     N = len(columns[0])
-    return list(map(fn, repeat(model, N), repeat(data, N), *columns))
+    tail = [repeat(x, N) for x in last]
+    return list(map(fn, repeat(model, N), repeat(data, N), *columns, *tail))
+
+
+#: ``pin.crba``'s optional last argument, its default given explicitly: the binding then
+#: skips its overload for the default (about 0.05 us a call of the 0.35 us at 2 DOF), the
+#: same function and values.
+_CRBA_LAST: tuple[Any, ...] = (
+    (pin.Convention.LOCAL,) if hasattr(pin, "Convention") else ()  # Pinocchio >= 3
+)
+
+
+def _crba_calls(model: Any, data: Any, rows: Any) -> list[Any]:
+    """``pin.crba(model, data, q)`` at every q of ``rows`` (:func:`_calls`)."""
+    return _calls(pin.crba, model, data, rows, last=_CRBA_LAST)
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -202,7 +218,7 @@ class SignalBatch:
         VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
         rows = list(QP)  # the row views, made once for every call
         if need_m:
-            self._M = _stack(_calls(pin.crba, model, data, rows), (N, n, n))
+            self._M = _stack(_crba_calls(model, data, rows), (N, n, n))
             self._g = _stack(_calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
         if need_c:
             self._C = _stack(_calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
@@ -467,7 +483,7 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
         QP = np.zeros((len(nodes) + 1, n))
         QP[:-1, robot.velocity_index[:s]] = nodes
-    Ms = _stack(_calls(pin.crba, robot.model, robot.data, list(QP)), (len(QP), n, n))
+    Ms = _stack(_crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n))
     au, aa = _coupling_layout(s, tuple(robot.velocity_index.tolist()))
     # M(0)'s m_aa as Robot.mass_matrix has it (symmetrize_upper: each entry x + 0.0)
     m_aa = Ms[-1][aa] + 0.0
