@@ -469,13 +469,13 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
 
     q_u = np.asarray(q_u, dtype=float)
     N, s, n, m = len(q_u), robot.s, robot.n, robot.m
-    out = np.zeros((N, m))
-    rows = (q_u != 0.0).any(axis=1).nonzero()[0]  # V_N(0) = 0
-    if rows.size == 0:
-        return out
-    qu = q_u[rows]
+    nonzero = (q_u != 0.0).any(1)
+    rows = None if nonzero.all() else nonzero.nonzero()[0]  # None: every point (V_N(0) = 0)
+    qu = q_u if rows is None else q_u[rows]
+    if len(qu) == 0:
+        return np.zeros((N, m))
     ts, ws, bounds = _coupling_nodes(COUPLING_NODES)
-    nodes = (ts[:, None, None] * qu[None]).reshape(-1, s)  # t q_u, node-major
+    nodes = np.multiply.outer(ts, qu).reshape(-1, s)  # t q_u, node-major
     if robot.has_continuous_joints:
         Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
         Q[:-1, :s] = nodes
@@ -487,13 +487,17 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     au, aa = _coupling_layout(s, tuple(robot.velocity_index.tolist()))
     # M(0)'s m_aa as Robot.mass_matrix has it (symmetrize_upper: each entry x + 0.0)
     m_aa = Ms[-1][aa] + 0.0
-    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, rows.size, m, s)
+    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(qu), m, s)
     f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
     terms = ws[:, None, None] * f  # w_j f_j
     coarse, fine = (
         np.linalg.solve(m_aa, np.add.accumulate(terms[a:b], axis=0)[-1].T).T for a, b in bounds
     )
-    ok = (np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine)).all(axis=1)
+    ok = (np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine)).all(1)
+    if rows is None and ok.all():
+        return np.ascontiguousarray(fine)
+    out = np.zeros((N, m))
+    rows = np.arange(N) if rows is None else rows
     out[rows[ok]] = fine[ok]
     for r in rows[~ok]:
         out[r] = robot.coupling_potential(q_u[r])
