@@ -15,7 +15,8 @@ taken in this one run (minimum over ``--repeats``):
    Pinocchio calls the signals need (``pin.crba``, ``pin.computeCoriolisMatrix``,
    ``pin.computeGeneralizedGravity``, ``pin.computePotentialEnergy`` for V_u(q_u)) and
    nothing else; and how the read splits: the pass of the first three calls, the compiled
-   loop over the samples, and the rest.
+   loop over the samples, V_u's potential energies, V_N at each segment's start, and the
+   rest.
 2. **closed loop / bare solve_ivp**: ``simulate(..., n_out=2)`` over
    ``scipy.integrate.solve_ivp(method="DOP853")`` whose vector field makes the same calls
    (``pin.crba``, ``pin.computeCoriolisMatrix``, ``pin.computeGeneralizedGravity`` in the
@@ -187,23 +188,30 @@ def _field_alone(ctrl: pp.PIDPBC, tr: pp.Trajectory, repeats: int) -> float:
     return best
 
 
-def _read_parts(tr: pp.Trajectory, repeats: int) -> tuple[float, float]:
-    """Seconds of two parts of reading the signals of ``tr``, each on fresh signal batches of
+def _read_parts(tr: pp.Trajectory, repeats: int) -> dict[str, float]:
+    """Seconds of the parts of reading the signals of ``tr``, each on fresh signal batches of
     its segments (minimum over ``repeats``): the pass of Pinocchio calls (crba, Coriolis,
-    gravity) and the compiled loop over the samples."""
+    gravity), the compiled loop over the samples, V_u's potential energies and V_N at each
+    segment's start (its quadrature there)."""
     assert isinstance(tr.controller, pp.PIDPBC)
-    best_pass, best_loop = math.inf, math.inf
+    best = dict.fromkeys(("pass", "loop", "V_u", "V_N"), math.inf)
+    clock = time.perf_counter
     for _ in range(repeats):
-        t_pass = t_loop = 0.0
+        acc = dict.fromkeys(best, 0.0)
         for seg in tr.segments():
             batch = tr.controller.with_setpoint(seg.q_star[0]).signal_batch(seg.q, seg.v, seg.xi)
-            t0 = time.perf_counter()
-            batch._pinocchio_pass(True)
-            t1 = time.perf_counter()
-            batch._kernel(True, law=True)
-            t_pass, t_loop = t_pass + t1 - t0, t_loop + time.perf_counter() - t1
-        best_pass, best_loop = min(best_pass, t_pass), min(best_loop, t_loop)
-    return best_pass, best_loop
+            steps = (
+                ("pass", lambda b=batch: b._pinocchio_pass(True)),
+                ("loop", lambda b=batch: b._kernel(True, law=True)),
+                ("V_u", lambda b=batch: b._potentials()),
+                ("V_N", lambda b=batch: b._coupling()),
+            )
+            for key, step in steps:
+                t0 = clock()
+                step()
+                acc[key] += clock() - t0
+        best = {key: min(best[key], acc[key]) for key in best}
+    return best
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -239,7 +247,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     # interleaved rounds, the minimum of each kept: every measure sees the same machine load
     best = {"2": math.inf, "lazy": math.inf, "read": math.inf, "bare": math.inf}
-    best["floor"] = best["pass"] = best["loop"] = math.inf
+    best["floor"] = math.inf
+    parts = dict.fromkeys(("pass", "loop", "V_u", "V_N"), math.inf)
     for _ in range(args.repeats):
         for key, fn in (
             ("2", lambda: run(2)),
@@ -257,8 +266,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if key == "read":
                     tr1001 = res
         best["floor"] = min(best["floor"], _signal_floor(robot, tr1001))
-        t_pass, t_loop = _read_parts(tr1001, 1)
-        best["pass"], best["loop"] = min(best["pass"], t_pass), min(best["loop"], t_loop)
+        now = _read_parts(tr1001, 1)
+        parts = {k: min(v, now[k]) for k, v in parts.items()}
     t2, t1001_lazy, t1001, tb = best["2"], best["lazy"], best["read"], best["bare"]
     print("1. diagnostics of the README's call (1001 samples) over the same run with 2")
     print(
@@ -293,11 +302,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"   reading the signals: {read_us:.2f} us a sample ({N} samples); floor of its "
         f"Pinocchio calls {floor_us:.2f} us a sample ({read_us / floor_us:.2f}x)"
     )
-    t_pass, t_loop = best["pass"] / N * 1e6, best["loop"] / N * 1e6
+    us = {k: v / N * 1e6 for k, v in parts.items()}
     print(
-        f"   of which the pass of crba, Coriolis, gravity {t_pass:.2f} us, the compiled loop "
-        f"{t_loop:.2f} us, the rest {read_us - t_pass - t_loop:.2f} us (V_u's potential "
-        "energies, V_N at each segment's start, NumPy, on a cold cache after the run)"
+        f"   of which the pass of crba, Coriolis, gravity {us['pass']:.2f} us, the compiled loop "
+        f"{us['loop']:.2f} us, V_u's potential energies {us['V_u']:.2f} us, V_N at each "
+        f"segment's start {us['V_N']:.2f} us, the rest {read_us - sum(us.values()):.2f} us "
+        "(NumPy, on a cold cache after the run)"
     )
     err = float(np.abs(x_bare - np.concatenate([tr2.q[-1], tr2.v[-1]])).max())
     print("2. closed loop, 2 samples, over a bare solve_ivp(DOP853) on the same calls")
