@@ -428,3 +428,35 @@ def test_segment_pieces_join_over_all_samples_with_nan_where_none():
     indexed = _join(5, [(np.array([0, 2, 4]), a), (np.array([1, 3]), b)], (2,))
     np.testing.assert_array_equal(indexed[[0, 2, 4]], a)
     np.testing.assert_array_equal(indexed[[1, 3]], b)
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_crba_with_its_default_convention_given_is_crba_bit_for_bit(name):
+    """The read calls pin.crba with its default (LOCAL) convention spelled out: the same
+    function, so the same bytes as the plain call, at every sample."""
+    robot = pp.load_model(name)
+    assert _diagnostics._CRBA_LAST == (pin.Convention.LOCAL,)  # the path taken on Pinocchio 3+
+    rng = np.random.default_rng(9)
+    rows = [robot.configuration_unchecked(x) for x in rng.uniform(-1.0, 1.0, (20, robot.n))]
+    got = _diagnostics._crba_calls(robot.model, robot.data, rows)
+    for q, M in zip(rows, got, strict=True):
+        expected = pin.crba(robot.model, robot.data, q)
+        assert M.dtype == expected.dtype and M.tobytes() == expected.tobytes(), name
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_coupling_potentials_of_nonzero_points_are_those_beside_a_zero_point(name):
+    """Every point nonzero (the direct return of the quadrature) gives, bit for bit, the
+    values of the same points with a zero point among them (the gathered rows), as a fresh
+    C-contiguous (N, m) array."""
+    robot = pp.load_model(name)
+    q_u = np.random.default_rng(10).uniform(-0.6, 0.6, (7, robot.s))
+    got = _diagnostics.coupling_potentials(robot, q_u)
+    with_zero = _diagnostics.coupling_potentials(robot, np.insert(q_u, 3, 0.0, axis=0))
+    assert got.shape == (7, robot.m) and got.flags.c_contiguous and got.flags.writeable
+    assert np.all(with_zero[3] == 0.0)
+    assert np.delete(with_zero, 3, axis=0).tobytes() == got.tobytes(), name
+    one = _diagnostics.coupling_potentials(robot, q_u[:1])  # the read's call at a segment start
+    expected = robot.coupling_potential(q_u[0])
+    assert one.shape == (1, robot.m)
+    assert np.abs(one[0] - expected).max() <= TOL_SIGNAL * np.abs(expected).max()
