@@ -71,11 +71,27 @@ def _stack(arrays: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
     return np.frombuffer(buffer, dtype=np.float64).reshape(shape)
 
 
-def _calls(fn: Callable[..., Any], model: Any, data: Any, *columns: Any) -> list[Any]:
-    """``fn(model, data, *row)`` at every row of ``columns`` (one argument each), in one C
-    loop (``map``): no bytecode and no ``append`` a call."""
+def _calls(
+    fn: Callable[..., Any], model: Any, data: Any, *columns: Any, last: tuple[Any, ...] = ()
+) -> list[Any]:
+    """``fn(model, data, *row, *last)`` at every row of ``columns`` (one argument each), in
+    one C loop (``map``): no bytecode and no ``append`` a call."""
     N = len(columns[0])
-    return list(map(fn, repeat(model, N), repeat(data, N), *columns))
+    tail = [repeat(x, N) for x in last]
+    return list(map(fn, repeat(model, N), repeat(data, N), *columns, *tail))
+
+
+#: ``pin.crba``'s optional last argument, its default given explicitly: the binding then
+#: skips its overload for the default (about 0.05 us a call of the 0.35 us at 2 DOF), the
+#: same function and values.
+_CRBA_LAST: tuple[Any, ...] = (
+    (pin.Convention.LOCAL,) if hasattr(pin, "Convention") else ()  # Pinocchio >= 3
+)
+
+
+def _crba_calls(model: Any, data: Any, rows: Any) -> list[Any]:
+    """``pin.crba(model, data, q)`` at every q of ``rows`` (:func:`_calls`)."""
+    return _calls(pin.crba, model, data, rows, last=_CRBA_LAST)
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -202,7 +218,7 @@ class SignalBatch:
         VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
         rows = list(QP)  # the row views, made once for every call
         if need_m:
-            self._M = _stack(_calls(pin.crba, model, data, rows), (N, n, n))
+            self._M = _stack(_crba_calls(model, data, rows), (N, n, n))
             self._g = _stack(_calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
         if need_c:
             self._C = _stack(_calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
@@ -453,13 +469,13 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
 
     q_u = np.asarray(q_u, dtype=float)
     N, s, n, m = len(q_u), robot.s, robot.n, robot.m
-    out = np.zeros((N, m))
-    rows = (q_u != 0.0).any(axis=1).nonzero()[0]  # V_N(0) = 0
-    if rows.size == 0:
-        return out
-    qu = q_u[rows]
+    nonzero = (q_u != 0.0).any(1)
+    rows = None if nonzero.all() else nonzero.nonzero()[0]  # None: every point (V_N(0) = 0)
+    qu = q_u if rows is None else q_u[rows]
+    if len(qu) == 0:
+        return np.zeros((N, m))
     ts, ws, bounds = _coupling_nodes(COUPLING_NODES)
-    nodes = (ts[:, None, None] * qu[None]).reshape(-1, s)  # t q_u, node-major
+    nodes = np.multiply.outer(ts, qu).reshape(-1, s)  # t q_u, node-major
     if robot.has_continuous_joints:
         Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
         Q[:-1, :s] = nodes
@@ -467,17 +483,21 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
         QP = np.zeros((len(nodes) + 1, n))
         QP[:-1, robot.velocity_index[:s]] = nodes
-    Ms = _stack(_calls(pin.crba, robot.model, robot.data, list(QP)), (len(QP), n, n))
+    Ms = _stack(_crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n))
     au, aa = _coupling_layout(s, tuple(robot.velocity_index.tolist()))
     # M(0)'s m_aa as Robot.mass_matrix has it (symmetrize_upper: each entry x + 0.0)
     m_aa = Ms[-1][aa] + 0.0
-    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, rows.size, m, s)
+    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(qu), m, s)
     f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
     terms = ws[:, None, None] * f  # w_j f_j
     coarse, fine = (
         np.linalg.solve(m_aa, np.add.accumulate(terms[a:b], axis=0)[-1].T).T for a, b in bounds
     )
-    ok = (np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine)).all(axis=1)
+    ok = (np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine)).all(1)
+    if rows is None and ok.all():
+        return np.ascontiguousarray(fine)
+    out = np.zeros((N, m))
+    rows = np.arange(N) if rows is None else rows
     out[rows[ok]] = fine[ok]
     for r in rows[~ok]:
         out[r] = robot.coupling_potential(q_u[r])
