@@ -260,3 +260,48 @@ def pack_lqr(
     parts = [head, np.asarray(idx, dtype=float), np.asarray(tau_star, dtype=float)]
     parts += [np.asarray(q_star, dtype=float), np.ascontiguousarray(K, dtype=float).reshape(-1)]
     return np.concatenate(parts)
+
+
+def pinocchio_field(
+    robot: Any,
+    kernel: Callable[..., tuple[np.ndarray, bool]],
+    pack: np.ndarray,
+    note: tuple[dict[str, Any], str, object] | None = None,
+) -> Callable[[np.ndarray], tuple[np.ndarray, bool]]:
+    """``field(x) = kernel(M_upper, C, g, x, pack)`` for a fused closed-loop kernel
+    (``closed_loop_field_compiled``, ``lqr_field_compiled``): x = (q, qdot, ...) in the
+    paper's order, M_upper, C and g from one call each of ``pin.crba``,
+    ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity`` on the robot's data,
+    at (q, qdot) in Pinocchio's order (one gather where the orders differ). ``note`` =
+    (mapping, key, value): ``mapping[key] = value`` at every call (the PID-PBC marks that
+    its last det K is the kernel's). The robot needs nq = nv (no continuous joints).
+    """
+    import pinocchio as pin
+
+    n, model, data = robot.n, robot.model, robot.data
+    crba, coriolis = pin.crba, pin.computeCoriolisMatrix
+    gravity = pin.computeGeneralizedGravity
+    book, key, value = ({}, "", None) if note is None else note
+    inv = robot.tangent_index
+    if inv is None:  # Pinocchio's order is the paper's
+        n2 = 2 * n
+
+        def field_plain(x: np.ndarray) -> tuple[np.ndarray, bool]:
+            q = x[:n]
+            Mu = crba(model, data, q)
+            C = coriolis(model, data, q, x[n:n2])
+            book[key] = value
+            return kernel(Mu, C, gravity(model, data, q), x, pack)
+
+        return field_plain
+    perm = np.concatenate([inv, n + inv])
+
+    def field(x: np.ndarray) -> tuple[np.ndarray, bool]:
+        xp = x[perm]  # (q, qdot) in Pinocchio's order
+        qp = xp[:n]
+        Mu = crba(model, data, qp)
+        C = coriolis(model, data, qp, xp[n:])
+        book[key] = value
+        return kernel(Mu, C, gravity(model, data, qp), x, pack)
+
+    return field

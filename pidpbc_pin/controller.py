@@ -1071,32 +1071,7 @@ class PIDPBC:
         at = len(pack) - n - 1
         # where the kernel leaves (q, det K) of its last call, for stop_margin
         last = (pack[at : at + n], pack[at + n :].reshape(()))
-        state, model, data = self.__dict__, robot.model, robot.data
-        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
-        gravity = pin.computeGeneralizedGravity
-        inv = robot.tangent_index
-        if inv is None:  # Pinocchio's order is the paper's
-            n2 = 2 * n
-
-            def field_plain(x: np.ndarray) -> tuple[np.ndarray, bool]:
-                q = x[:n]
-                Mu = crba(model, data, q)
-                C = coriolis(model, data, q, x[n:n2])
-                state["_last_det"] = last
-                return kernel(Mu, C, gravity(model, data, q), x, pack)
-
-            return field_plain
-        perm = np.concatenate([inv, n + inv])
-
-        def field(x: np.ndarray) -> tuple[np.ndarray, bool]:
-            xp = x[perm]  # (q, qdot) in Pinocchio's order
-            qp = xp[:n]
-            Mu = crba(model, data, qp)
-            C = coriolis(model, data, qp, xp[n:])
-            state["_last_det"] = last
-            return kernel(Mu, C, gravity(model, data, qp), x, pack)
-
-        return field
+        return _kernels.pinocchio_field(robot, kernel, pack, (self.__dict__, "_last_det", last))
 
     @property
     def _plain_evaluate(self) -> bool:

@@ -29,7 +29,6 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
-import pinocchio as pin
 import scipy.linalg
 from numpy.typing import ArrayLike
 
@@ -416,26 +415,4 @@ class LQR:
             or not self._plain_law
         ):
             return None
-        n, model, data = robot.n, robot.model, robot.data
-        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
-        gravity = pin.computeGeneralizedGravity
-        inv = robot.tangent_index
-        if inv is None:  # Pinocchio's order is the paper's
-
-            def field_plain(x: np.ndarray) -> tuple[np.ndarray, bool]:
-                q = x[:n]
-                Mu = crba(model, data, q)
-                C = coriolis(model, data, q, x[n:])
-                return kernel(Mu, C, gravity(model, data, q), x, pack)
-
-            return field_plain
-        perm = np.concatenate([inv, n + inv])
-
-        def field(x: np.ndarray) -> tuple[np.ndarray, bool]:
-            xp = x[perm]  # (q, qdot) in Pinocchio's order
-            qp = xp[:n]
-            Mu = crba(model, data, qp)
-            C = coriolis(model, data, qp, xp[n:])
-            return kernel(Mu, C, gravity(model, data, qp), x, pack)
-
-        return field
+        return _kernels.pinocchio_field(robot, kernel, pack)
