@@ -134,8 +134,9 @@ def _signal_floor(robot: pp.Robot, tr: pp.Trajectory) -> float:
 
 def _recording_split(run: Callable[[], pp.Trajectory], repeats: int) -> dict[str, float]:
     """Where the recording of the states goes, from runs with a timed LeanDOP853 (minimum
-    over ``repeats``): the extra stages of the dense output [s], the holding and writing of
-    the samples [s] (``sample_later`` and ``flush_samples`` without those stages)."""
+    over ``repeats``): the extra stages of the dense output [s] (in the steps, or together
+    at the flushes), the holding and writing of the samples [s] (``sample_later`` and
+    ``flush_samples`` without those stages)."""
     from pidpbc_pin.simulation import continuous
     from pidpbc_pin.simulation.dop853 import LeanDOP853
 
@@ -146,6 +147,11 @@ def _recording_split(run: Callable[[], pp.Trajectory], repeats: int) -> dict[str
         def _extra_stages(self) -> None:
             t0 = clock()
             super()._extra_stages()
+            acc["extra"] += clock() - t0
+
+        def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
+            t0 = clock()
+            super()._extra_held(P, S)
             acc["extra"] += clock() - t0
 
         def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:

@@ -30,15 +30,17 @@ continuous integrator form) instead of a quadrature per sample.
 from __future__ import annotations
 
 import functools
-import math
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from itertools import repeat
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pinocchio as pin
 
 from . import _kernels
+from ._mapped import calls as _calls
+from ._mapped import crba_calls as _crba_calls
+from ._mapped import stack as _stack
 from .errors import PidPbcError
 from .robot import symmetrize_upper
 
@@ -50,48 +52,6 @@ __all__ = ["SignalBatch", "batch_numpy", "coupling_potentials", "pidpbc_diagnost
 
 #: The diagnostics a :class:`SignalBatch` gives (those of ``Trajectory``).
 NAMES = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
-
-
-def _stack(arrays: list[np.ndarray], shape: tuple[int, ...]) -> np.ndarray:
-    """Pinocchio's per-sample results (float64, C-contiguous) as one array of ``shape``.
-
-    Their bytes joined into one buffer (one C loop over the buffers: about a quarter of the
-    cost of ``np.concatenate`` for a thousand 2 x 2 matrices); ``np.concatenate`` for any
-    other layout.
-    """
-    if not arrays:
-        return np.zeros(shape)
-    size = 8 * math.prod(shape)
-    try:
-        buffer = bytearray().join(arrays)  # type: ignore[arg-type]  # ndarrays are buffers
-    except (BufferError, TypeError, ValueError):  # not C-contiguous
-        buffer = None
-    if buffer is None or len(buffer) != size or arrays[0].dtype != np.float64:
-        return np.concatenate(arrays).reshape(shape)
-    return np.frombuffer(buffer, dtype=np.float64).reshape(shape)
-
-
-def _calls(
-    fn: Callable[..., Any], model: Any, data: Any, *columns: Any, last: tuple[Any, ...] = ()
-) -> list[Any]:
-    """``fn(model, data, *row, *last)`` at every row of ``columns`` (one argument each), in
-    one C loop (``map``): no bytecode and no ``append`` a call."""
-    N = len(columns[0])
-    tail = [repeat(x, N) for x in last]
-    return list(map(fn, repeat(model, N), repeat(data, N), *columns, *tail))
-
-
-#: ``pin.crba``'s optional last argument, its default given explicitly: the binding then
-#: skips its overload for the default (about 0.05 us a call of the 0.35 us at 2 DOF), the
-#: same function and values.
-_CRBA_LAST: tuple[Any, ...] = (
-    (pin.Convention.LOCAL,) if hasattr(pin, "Convention") else ()  # Pinocchio >= 3
-)
-
-
-def _crba_calls(model: Any, data: Any, rows: Any) -> list[Any]:
-    """``pin.crba(model, data, q)`` at every q of ``rows`` (:func:`_calls`)."""
-    return _calls(pin.crba, model, data, rows, last=_CRBA_LAST)
 
 
 def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:

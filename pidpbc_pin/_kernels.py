@@ -46,9 +46,11 @@ from .robot import symmetrize_upper
 __all__ = [
     "HAVE_NUMBA",
     "closed_loop_field_compiled",
+    "closed_loop_field_many_compiled",
     "drift_numpy",
     "gain_numpy",
     "lqr_field_compiled",
+    "lqr_field_many_compiled",
     "lqr_torque_compiled",
     "model_acceleration_compiled",
     "pack",
@@ -66,17 +68,22 @@ __all__ = [
 # model_acceleration_compiled (M_upper, C, g, spring_grad, idx, v, tau, s) -> qdd, the
 # model's forward dynamics by LU of M (the arithmetic of the fused field); for the LQR
 # baseline, lqr_torque_compiled (x, pack) -> tau and lqr_field_compiled (M_upper, C, g, x,
-# pack) -> (dx/dt, ok), pack from pack_lqr.
+# pack) -> (dx/dt, ok), pack from pack_lqr; closed_loop_field_many_compiled and
+# lqr_field_many_compiled (MU, C, G, X, pack, out, ok): those two fields at the rows of X.
 HAVE_NUMBA: bool
 torque_exact_compiled: Callable[..., tuple[np.ndarray, float, np.ndarray]] | None
 closed_loop_field_compiled: Callable[..., tuple[np.ndarray, bool]] | None
 model_acceleration_compiled: Callable[..., np.ndarray] | None
 lqr_torque_compiled: Callable[..., np.ndarray] | None
 lqr_field_compiled: Callable[..., tuple[np.ndarray, bool]] | None
+closed_loop_field_many_compiled: Callable[..., None] | None
+lqr_field_many_compiled: Callable[..., None] | None
 _COMPILED = (
     "HAVE_NUMBA",
     "closed_loop_field_compiled",
+    "closed_loop_field_many_compiled",
     "lqr_field_compiled",
+    "lqr_field_many_compiled",
     "lqr_torque_compiled",
     "model_acceleration_compiled",
     "torque_exact_compiled",
@@ -172,6 +179,7 @@ def _load_compiled() -> None:
     global HAVE_NUMBA, torque_exact_compiled, closed_loop_field_compiled
     global model_acceleration_compiled
     global lqr_torque_compiled, lqr_field_compiled
+    global closed_loop_field_many_compiled, lqr_field_many_compiled
     try:
         from . import _kernels_numba
     except (ImportError, OSError) as exc:  # numba missing or broken
@@ -187,12 +195,15 @@ def _load_compiled() -> None:
         HAVE_NUMBA, torque_exact_compiled = False, None
         closed_loop_field_compiled = model_acceleration_compiled = None
         lqr_torque_compiled = lqr_field_compiled = None
+        closed_loop_field_many_compiled = lqr_field_many_compiled = None
     else:
         HAVE_NUMBA, torque_exact_compiled = True, _kernels_numba.torque_exact_packed
         closed_loop_field_compiled = _kernels_numba.closed_loop_field
         model_acceleration_compiled = _kernels_numba.model_acceleration
         lqr_torque_compiled = _kernels_numba.lqr_torque_packed
         lqr_field_compiled = _kernels_numba.lqr_field
+        closed_loop_field_many_compiled = _kernels_numba.closed_loop_field_many
+        lqr_field_many_compiled = _kernels_numba.lqr_field_many
 
 
 def __getattr__(name: str) -> Any:
@@ -262,12 +273,19 @@ def pack_lqr(
     return np.concatenate(parts)
 
 
+#: A fused field: x -> (dx/dt, ok).
+Field = Callable[[np.ndarray], tuple[np.ndarray, bool]]
+#: The same field at the rows of X (B, dim): X -> (dX/dt (B, dim), ok (B,)).
+FieldMany = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
 def pinocchio_field(
     robot: Any,
     kernel: Callable[..., tuple[np.ndarray, bool]],
     pack: np.ndarray,
     note: tuple[dict[str, Any], str, object] | None = None,
-) -> Callable[[np.ndarray], tuple[np.ndarray, bool]]:
+    many: Callable[..., None] | None = None,
+) -> Field:
     """``field(x) = kernel(M_upper, C, g, x, pack)`` for a fused closed-loop kernel
     (``closed_loop_field_compiled``, ``lqr_field_compiled``): x = (q, qdot, ...) in the
     paper's order, M_upper, C and g from one call each of ``pin.crba``,
@@ -275,6 +293,12 @@ def pinocchio_field(
     at (q, qdot) in Pinocchio's order (one gather where the orders differ). ``note`` =
     (mapping, key, value): ``mapping[key] = value`` at every call (the PID-PBC marks that
     its last det K is the kernel's). The robot needs nq = nv (no continuous joints).
+
+    With ``many`` (the kernel's row loop, ``closed_loop_field_many_compiled``...), the field
+    also has ``field.many`` (:data:`FieldMany`): the same values at the rows of a stack of
+    states, each Pinocchio function mapped over the rows (:mod:`pidpbc_pin._mapped`) and the
+    kernel run over them in one compiled call, bit for bit ``field`` row after row at about
+    three quarters of its cost (the dense output's extra stages take it).
     """
     import pinocchio as pin
 
@@ -283,7 +307,8 @@ def pinocchio_field(
     gravity = pin.computeGeneralizedGravity
     book, key, value = ({}, "", None) if note is None else note
     inv = robot.tangent_index
-    if inv is None:  # Pinocchio's order is the paper's
+    perm = None if inv is None else np.concatenate([inv, n + inv])
+    if perm is None:  # Pinocchio's order is the paper's
         n2 = 2 * n
 
         def field_plain(x: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -293,15 +318,49 @@ def pinocchio_field(
             book[key] = value
             return kernel(Mu, C, gravity(model, data, q), x, pack)
 
-        return field_plain
-    perm = np.concatenate([inv, n + inv])
+        field: Field = field_plain
+    else:
 
-    def field(x: np.ndarray) -> tuple[np.ndarray, bool]:
-        xp = x[perm]  # (q, qdot) in Pinocchio's order
-        qp = xp[:n]
-        Mu = crba(model, data, qp)
-        C = coriolis(model, data, qp, xp[n:])
-        book[key] = value
-        return kernel(Mu, C, gravity(model, data, qp), x, pack)
+        def field_permuted(x: np.ndarray) -> tuple[np.ndarray, bool]:
+            xp = x[perm]  # (q, qdot) in Pinocchio's order
+            qp = xp[:n]
+            Mu = crba(model, data, qp)
+            C = coriolis(model, data, qp, xp[n:])
+            book[key] = value
+            return kernel(Mu, C, gravity(model, data, qp), x, pack)
 
+        field = field_permuted
+    if many is not None:
+        field.many = _field_many(robot, many, pack, perm, (book, key, value))  # type: ignore[attr-defined]
     return field
+
+
+def _field_many(
+    robot: Any,
+    many: Callable[..., None],
+    pack: np.ndarray,
+    perm: np.ndarray | None,
+    note: tuple[dict[str, Any], str, object],
+) -> FieldMany:
+    """The ``field.many`` of :func:`pinocchio_field`."""
+    import pinocchio as pin
+
+    from ._mapped import calls, crba_calls, stack
+
+    n, model, data = robot.n, robot.model, robot.data
+    coriolis, gravity = pin.computeCoriolisMatrix, pin.computeGeneralizedGravity
+    book, key, value = note
+
+    def field_many(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        B = X.shape[0]
+        XP = X[:, : 2 * n] if perm is None else X[:, perm]  # (q, qdot), Pinocchio's order
+        Q, V = list(XP[:, :n]), list(XP[:, n:])
+        MU = stack(crba_calls(model, data, Q), (B, n, n))
+        C = stack(calls(coriolis, model, data, Q, V), (B, n, n))
+        G = stack(calls(gravity, model, data, Q), (B, n))
+        out, ok = np.empty_like(X), np.empty(B, dtype=np.bool_)
+        book[key] = value
+        many(MU, C, G, X, pack, out, ok)
+        return out, ok
+
+    return field_many

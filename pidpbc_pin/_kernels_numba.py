@@ -20,7 +20,9 @@ import numpy as np
 
 __all__ = [
     "closed_loop_field",
+    "closed_loop_field_many",
     "lqr_field",
+    "lqr_field_many",
     "lqr_torque_packed",
     "model_acceleration",
     "rk4_finish",
@@ -413,6 +415,22 @@ model_acceleration = _model_acceleration
 closed_loop_field = _closed_loop_field
 
 
+@_njit
+def _closed_loop_field_many(MU, C, G, X, pack, out, ok):
+    """:func:`_closed_loop_field` at the rows of X (B, 2n + m), from Pinocchio's terms of each
+    row (MU, C (B, n, n), G (B, n)): out[j], ok[j] = the field at X[j], the same function
+    called row after row (its numbers bit for bit; ``pack`` is left with the last row's q
+    and det K)."""
+    for j in range(X.shape[0]):
+        dx, good = _closed_loop_field(MU[j], C[j], G[j], X[j], pack)
+        out[j] = dx
+        ok[j] = good
+
+
+#: the fused field at many states (see :func:`_closed_loop_field_many`)
+closed_loop_field_many = _closed_loop_field_many
+
+
 # ---------------------------------------------------------------------- RK4 under a held force
 # The arithmetic of the sampled-data plant step (pidpbc_pin.simulation.sampled): one call
 # replaces four to ten small-array NumPy operations (about 0.4 us against 0.3-0.7 us each),
@@ -567,3 +585,17 @@ def _lqr_field(M_upper, Cp, g_pin, x, pack):
 lqr_torque_packed = _lqr_torque_packed
 #: M, C, g (Pinocchio's), x, pack -> (dx/dt, ok), the LQR's closed loop on its model
 lqr_field = _lqr_field
+
+
+@_njit
+def _lqr_field_many(MU, C, G, X, pack, out, ok):
+    """:func:`_lqr_field` at the rows of X (B, 2n): out[j], ok[j] as
+    :func:`_closed_loop_field_many`."""
+    for j in range(X.shape[0]):
+        dx, good = _lqr_field(MU[j], C[j], G[j], X[j], pack)
+        out[j] = dx
+        ok[j] = good
+
+
+#: the LQR's closed loop at many states (see :func:`_lqr_field_many`)
+lqr_field_many = _lqr_field_many

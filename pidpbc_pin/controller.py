@@ -1041,6 +1041,9 @@ class PIDPBC:
         (the engine then redoes the evaluation on its checked path, which names the cause).
         Unchecked: x must be a float64 vector of that size (a non-finite one gives ``ok``
         false). Like the robot's Pinocchio data, the field serves one thread at a time.
+        ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n + m): the
+        values of ``field`` row after row, bit for bit, at less cost a row (the engine's
+        dense output takes it).
 
         ``None`` where it does not apply: no Numba, springs or nq != nv, the static form,
         the filtered derivative, or a subclass overriding :meth:`evaluate`.
@@ -1071,7 +1074,9 @@ class PIDPBC:
         at = len(pack) - n - 1
         # where the kernel leaves (q, det K) of its last call, for stop_margin
         last = (pack[at : at + n], pack[at + n :].reshape(()))
-        return _kernels.pinocchio_field(robot, kernel, pack, (self.__dict__, "_last_det", last))
+        note = (self.__dict__, "_last_det", last)
+        many = _kernels.closed_loop_field_many_compiled
+        return _kernels.pinocchio_field(robot, kernel, pack, note, many)
 
     @property
     def _plain_evaluate(self) -> bool:

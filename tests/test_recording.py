@@ -107,34 +107,61 @@ def _linear(n):
     return lambda t, y: A @ y + math.sin(t)
 
 
+def _with_many(fun, sizes):
+    """``fun`` with ``fun.many(ts, Y)``, the same function at the rows of Y (the sizes of
+    the calls appended to ``sizes``)."""
+
+    def f(t, y):
+        return fun(t, y)
+
+    def many(ts, Y):
+        sizes.append(len(Y))
+        return np.array([fun(float(t), y) for t, y in zip(ts, Y, strict=True)])
+
+    f.many = many
+    return f
+
+
 @pytest.mark.parametrize("n", [1, 2, 12])
-def test_sample_later_writes_the_dense_output_at_the_flush(n):
+@pytest.mark.parametrize("together", [False, True])
+def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypatch):
     """Steps held by sample_later beyond the buffer's capacity (flushed as it fills) and at
     the end: the rows of dense_output() bit for bit, the same nfev as a lockstep solver
-    sampled by dense_output(), nothing written for a step without samples."""
-    fun = _linear(n)
+    sampled by dense_output(), nothing written for a step without samples; with a field
+    that has ``many``, the extra stages of the steps held made together at each flush."""
+    from pidpbc_pin.simulation import dop853
+
+    monkeypatch.setattr(dop853._Pending, "CAPACITY", 16)  # several flushes on the way
+    sizes: list[int] = []
+    fun = _with_many(_linear(n), sizes) if together else _linear(n)
     kw = {"rtol": 1e-9, "atol": 1e-11}
     y0 = np.linspace(1.0, -1.0, n)
-    a = LeanDOP853(fun, 0.0, y0, 30.0, **kw)
+    a = LeanDOP853(_linear(n), 0.0, y0, 30.0, **kw)
     b = LeanDOP853(fun, 0.0, y0, 30.0, **kw)
     t_out = _sample_grid(0.0, 30.0, 900, seed=n)
     ref = np.full((t_out.size, n), np.nan)
     got = np.full((t_out.size, n), np.nan)
-    k = steps = 0
+    k = steps = steps_held = 0
     while a.status == "running":
         a.step()
         b.step()
         k_end = int(np.searchsorted(t_out, a.t, side="right"))
         if k_end > k:
             ref[k:k_end] = a.dense_output()(t_out[k:k_end]).T
+            steps_held += 1
         assert b.sample_later(t_out, k, b.t, got) == k_end
         assert a.nfev == b.nfev and a.t == b.t
         k, steps = k_end, steps + 1
-    assert steps > 2 * type(b._pending).CAPACITY  # several flushes on the way
+    assert steps_held > 2 * type(b._pending).CAPACITY  # several flushes on the way
     assert k == t_out.size
     assert np.isnan(got[-1]).all()  # the last steps wait for the flush
     b.flush_samples()
     np.testing.assert_array_equal(got, ref)
+    if together:  # three stages a flush, each over the steps held (16, the rest at the end)
+        assert len(sizes) % 3 == 0 and sizes[:3] == [16, 16, 16], sizes
+        assert sum(sizes) == 3 * steps_held, (sum(sizes), steps_held)
+    else:
+        assert not sizes
 
 
 def test_sample_later_into_other_arrays_flushes_the_steps_held():

@@ -17,7 +17,7 @@ import pinocchio as pin
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin import _diagnostics, _kernels
+from pidpbc_pin import _diagnostics, _kernels, _mapped
 from pidpbc_pin._diagnostics import SignalBatch, batch_numpy
 
 #: batch value against the per-sample definition, relative to the signal's largest
@@ -388,12 +388,12 @@ def test_a_segment_is_read_through_a_slice_of_the_records():
 def test_pinocchio_results_join_into_one_array_as_concatenate_does():
     rng = np.random.default_rng(7)
     parts = [rng.normal(size=(3, 3)) for _ in range(5)]
-    got = _diagnostics._stack(parts, (5, 3, 3))
+    got = _mapped.stack(parts, (5, 3, 3))
     np.testing.assert_array_equal(got, np.concatenate(parts).reshape(5, 3, 3))
     assert got.flags.writeable and got.dtype == np.float64
     fortran = [np.asfortranarray(p) for p in parts]  # not C-contiguous: concatenate instead
-    np.testing.assert_array_equal(_diagnostics._stack(fortran, (5, 3, 3)), got)
-    assert _diagnostics._stack([], (0, 3, 3)).shape == (0, 3, 3)
+    np.testing.assert_array_equal(_mapped.stack(fortran, (5, 3, 3)), got)
+    assert _mapped.stack([], (0, 3, 3)).shape == (0, 3, 3)
 
 
 def test_the_stacked_lu_solves_each_system_and_flags_only_exact_zero_pivots():
@@ -435,10 +435,10 @@ def test_crba_with_its_default_convention_given_is_crba_bit_for_bit(name):
     """The read calls pin.crba with its default (LOCAL) convention spelled out: the same
     function, so the same bytes as the plain call, at every sample."""
     robot = pp.load_model(name)
-    assert _diagnostics._CRBA_LAST == (pin.Convention.LOCAL,)  # the path taken on Pinocchio 3+
+    assert _mapped.CRBA_LAST == (pin.Convention.LOCAL,)  # the path taken on Pinocchio 3+
     rng = np.random.default_rng(9)
     rows = [robot.configuration_unchecked(x) for x in rng.uniform(-1.0, 1.0, (20, robot.n))]
-    got = _diagnostics._crba_calls(robot.model, robot.data, rows)
+    got = _mapped.crba_calls(robot.model, robot.data, rows)
     for q, M in zip(rows, got, strict=True):
         expected = pin.crba(robot.model, robot.data, q)
         assert M.dtype == expected.dtype and M.tobytes() == expected.tobytes(), name

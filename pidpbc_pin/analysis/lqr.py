@@ -370,6 +370,7 @@ class LQR:
         finite (the engine then redoes the evaluation on its checked path, which names the
         cause). Unchecked: x must be a float64 vector of that size. Like the robot's
         Pinocchio data, the field serves one thread at a time.
+        ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n), bit for bit.
 
         ``None`` where it does not apply: no Numba, springs, continuous joints (nq != nv),
         or a subclass overriding the law (:meth:`control`, :meth:`torque` or
@@ -415,4 +416,4 @@ class LQR:
             or not self._plain_law
         ):
             return None
-        return _kernels.pinocchio_field(robot, kernel, pack)
+        return _kernels.pinocchio_field(robot, kernel, pack, many=_kernels.lqr_field_many_compiled)

@@ -393,7 +393,13 @@ class ClosedLoop:
 
     def _fused_rhs(self) -> _Rhs:
         """:meth:`continuous_rhs` from the controller's ``model_field``: one call an
-        evaluation, its result returned as it comes where it is valid."""
+        evaluation, its result returned as it comes where it is valid.
+
+        The closure also has ``rhs.many(ts, X)``: the same at the rows of X (B, dim), for
+        the times ts (B,), by the field's ``many`` (its values bit for bit, each row where
+        it is not valid redone by :meth:`rhs`, as one call would): the solver's dense
+        output evaluates its extra stages of many steps with it.
+        """
         monitor, loop, general = self.monitor, self, self.rhs
         # (controller, its field): a cell of mixed slots
         cur: list[Any] = [None, None]
@@ -411,6 +417,25 @@ class ClosedLoop:
                 return out
             return general(t, x)  # names the cause, counted there
 
+        def many(ts: np.ndarray, X: np.ndarray) -> np.ndarray:
+            c = loop.ctrl
+            if c is not cur[0]:
+                cur[0], cur[1] = c, cast("SupportsModelField", c).model_field()
+            batch = getattr(cur[1], "many", None)
+            if batch is None:
+                return np.array([rhs(float(t), x) for t, x in zip(ts, X, strict=True)])
+            try:
+                out, ok = batch(X)
+            except (PidPbcError, np.linalg.LinAlgError):
+                return np.array([rhs(float(t), x) for t, x in zip(ts, X, strict=True)])
+            good = int(np.count_nonzero(ok))
+            monitor.nfev += good
+            if good < len(ok):
+                for j in np.flatnonzero(~ok):
+                    out[j] = general(float(ts[j]), X[j])  # names the cause, counted there
+            return cast("np.ndarray", out)
+
+        rhs.many = many  # type: ignore[attr-defined]
         return rhs
 
     def pinocchio_acceleration(self) -> _Accel | None:

@@ -8,7 +8,8 @@ output of the step covering them. The dense output (three more evaluations of th
 field a step for DOP853) is built only for the steps that need it. DOP853 runs as
 :class:`~pidpbc_pin.simulation.dop853.LeanDOP853`: scipy's steps, states and dense output
 bit for bit, with a fraction of the NumPy overhead a stage; it keeps the steps with samples
-and writes their rows in one pass (at the end of a segment, or every 32 steps).
+and writes their rows in one pass (at the end of a segment, or every 128 steps), with the
+extra evaluations of all those steps made together where the field allows it.
 """
 
 from __future__ import annotations

@@ -33,13 +33,18 @@ vector field) are ``np.dot(D, K)`` and one compiled call, and the interpolant
     + (1-\\theta)(F_3 + \\dots)))), \\qquad \\theta = (t - t_{old}) / h,
 
 is evaluated at all the times of a step in one compiled call. Sampling a run
-(:meth:`LeanDOP853.sample_later`) makes the three extra evaluations in the step that holds
-samples and keeps the step (K, y_old, y, h); the arithmetic of the steps kept, ``np.dot(D,
-K)`` for each and one compiled call for their coefficients and values, runs when the
-caller flushes (:meth:`LeanDOP853.flush_samples`) or 32 steps are kept: the same numbers,
-without a matrix product and a compiled call between every two steps, which also slowed
-the steps that followed them (measured on the Sec. 6.2 run, 1001 samples: the steps took
-0.6-0.9 ms more than with 2 samples when each step with samples made its own, none now).
+(:meth:`LeanDOP853.sample_later`) keeps the step that holds samples (K, y_old, y, h); the
+arithmetic of the steps kept, ``np.dot(D, K)`` for each and one compiled call for their
+coefficients and values, runs when the caller flushes (:meth:`LeanDOP853.flush_samples`)
+or 128 steps are kept: the same numbers, without a matrix product and a compiled call
+between every two steps, which also slowed the steps that followed them (measured on the
+Sec. 6.2 run, 1001 samples: the steps took 0.6-0.9 ms more than with 2 samples when each
+step with samples made its own). The three extra evaluations are made in the step, or,
+where the vector field has ``fun.many(ts, Y)`` (the same field at the rows of Y, as the
+engine's fused field has), at the flush for every step kept: stage by stage, scipy's
+product of each step by one stacked ``np.matmul`` (the same BLAS call a block),
+``y_old + dy h`` in one compiled call and one call of ``fun.many`` for all the steps
+(Sec. 6.2, 1001 samples: 3.7 against 6.2 us an extra evaluation).
 
 Why the sums stay in NumPy's products: the error estimate is a difference of nearly equal
 stage sums (at rtol = 1e-9 its terms are about 1e9 times the result), so a sum taken in
@@ -54,7 +59,8 @@ from __future__ import annotations
 
 import bisect
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import Any, cast
 
 import numpy as np
 from scipy.integrate import DOP853
@@ -71,6 +77,15 @@ def _add_scaled(dy, h, y):  # pragma: no cover - compiled
     """dy <- dy h + y in place (scipy's ``y + dy * h``, the same two roundings)."""
     for i in range(y.shape[0]):
         dy[i] = dy[i] * h + y[i]
+
+
+@_njit
+def _add_scaled_rows(dy, h, y):  # pragma: no cover - compiled
+    """dy[j] <- dy[j] h[j] + y[j] in place for each row j (:func:`_add_scaled` a row)."""
+    for j in range(y.shape[0]):
+        hj = h[j]
+        for i in range(y.shape[1]):
+            dy[j, i] = dy[j, i] * hj + y[j, i]
 
 
 @_njit
@@ -211,7 +226,10 @@ class LeanDOP853(DOP853):
             (s, self._kt[s], np.array(a[:s], dtype=float), float(c))
             for s, (a, c) in enumerate(zip(self.A_EXTRA, self.C_EXTRA, strict=True), n_st + 1)
         ]
-        self._pending = _Pending(self.D, self.n)
+        # the field at many states (the engine's fused field): the extra stages of the steps
+        # held are then evaluated together, at the flush
+        self._many = getattr(fun, "many", None) if self._lean else None
+        self._pending = _Pending(self.D, self.n, None if self._many is None else self._extra_held)
         atol = np.asarray(self.atol, dtype=float)
         self._atol = np.full(self.n, float(atol)) if atol.ndim == 0 else atol.copy()
         self._rtol = float(self.rtol)
@@ -311,6 +329,20 @@ class LeanDOP853(DOP853):
             _add_scaled(dy, h, y_old)
             K[s] = fun(t_old + c * h, dy)  # scipy's np.asarray, by the row's assignment
 
+    def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
+        """The three extra stages of every step held (blocks P (m, 18, n), scalars S (m, 4)
+        of :class:`_Pending`) into their rows 13-15, stage after stage: scipy's product
+        ``np.dot(K[:s].T, a[:s])`` of every step by one stacked ``np.matmul`` (the same BLAS
+        call for each block, so the same bits), ``y_old + dy h`` in one compiled call, and
+        the field at all the steps' stage states in one call of ``fun.many``."""
+        many = cast("Callable[[np.ndarray, np.ndarray], np.ndarray]", self._many)
+        h, t_old = S[:, 0], S[:, 1]
+        y_old = P[:, self.K_extended.shape[0]]
+        for s, _, a, c in self._extra:
+            dy = np.matmul(P[:, :s].transpose(0, 2, 1), a)
+            _add_scaled_rows(dy, h, y_old)
+            P[:, s] = many(t_old + c * h, dy)
+
     def sample_into(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """The dense output of the last step written into rows: ``out[j] = y(t_out[j])`` for
         j = k, k+1, ... while ``t_out[j] <= t_hi`` (t_out increasing, inside the step);
@@ -324,7 +356,10 @@ class LeanDOP853(DOP853):
         j = k + int(np.searchsorted(t_out[k:], t_hi, side="right"))
         if j > k:
             self._pending.into(t_out, out)
-            self._extra_stages()
+            if self._many is None:
+                self._extra_stages()
+            else:  # made by the flush below
+                self.nfev += len(self._extra)
             pend = self._pending
             pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
             pend.flush()
@@ -332,11 +367,12 @@ class LeanDOP853(DOP853):
 
     def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """:meth:`sample_into` with the rows written later: the three extra evaluations of
-        the step now, the arithmetic (``np.dot(D, K)`` and the interpolant) at the next
+        the step now (with ``fun.many``: at the flush, for all the steps held together),
+        the arithmetic (``np.dot(D, K)`` and the interpolant) at the next
         :meth:`flush_samples` for every step held, one after the other, in one compiled
         call (a call into other arrays flushes first). Returns the j after the last row it
-        will write. ``t_out`` is read once (keep it unchanged while sampling into it) and
-        ``out`` written at the flush.
+        will write; ``nfev`` counts the three evaluations at once. ``t_out`` is read once
+        (keep it unchanged while sampling into it) and ``out`` written at the flush.
         """
         pend = self._pending
         if t_out is not pend.source:  # a new grid (the lean path alone reads one)
@@ -349,7 +385,10 @@ class LeanDOP853(DOP853):
         if j > k:
             if out is not pend.out or t_out is not pend.t_out:
                 pend.into(t_out, out)
-            self._extra_stages()
+            if self._many is None:
+                self._extra_stages()
+            else:  # evaluated at the flush, with those of the other steps held
+                self.nfev += len(self._extra)
             # the step held (pend.hold inlined: one compiled call a step)
             m = pend.m
             _keep(pend.blocks, pend.scalars, m, self.K_extended, self.y_old, self.y,
@@ -378,11 +417,18 @@ class _Pending:
     step its stages K and ends (y_old, y) in one (18, n) block and (h, t_old, k, k_end), in
     arrays made when the first destination is set."""
 
-    #: steps held at most (their blocks stay in the cache; a flush writes them all)
-    CAPACITY = 32
+    #: steps held at most (a flush writes them all; 128 blocks of a state of 6 take 110 kB,
+    #: and a flush's fixed cost, about 45 us with the extra stages, is shared by 128 steps)
+    CAPACITY = 128
 
-    def __init__(self, D: np.ndarray, n: int) -> None:
+    def __init__(
+        self,
+        D: np.ndarray,
+        n: int,
+        stages: Callable[[np.ndarray, np.ndarray], None] | None = None,
+    ) -> None:
         self.D, self.n_k, self.n = D, D.shape[1], n
+        self.stages = stages  # the extra stages of the steps held, made at the flush
         self.m = 0  # steps held, in the first m entries of:
         self.blocks = np.empty((0, self.n_k + 2, n))  # (K, y_old, y) a step
         self.scalars = np.empty((0, 4))  # (h, t_old, k, k_end)
@@ -427,6 +473,8 @@ class _Pending:
         if m == 0:
             return
         P = self.blocks[:m]
+        if self.stages is not None:
+            self.stages(P, self.scalars[:m])
         # np.dot(D, K) of each step: matmul makes the same BLAS call (gemm; gemv where
         # n = 1) with the same arguments for every (16, n) block, one after the other
         DK = np.matmul(self.D, P[:, : self.n_k])
