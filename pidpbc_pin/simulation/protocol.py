@@ -261,6 +261,11 @@ class SupportsModelField(Protocol):
     with ``control`` and :meth:`Plant.model_acceleration
     <pidpbc_pin.simulation.plant.Plant.model_acceleration>`, which name the cause; where
     ``ok`` is true the two must agree bit for bit.
+
+    The field may also carry ``field.many(X) -> (dX/dt, ok)``: the same at the rows of X
+    (B, 2n + state_size), ``ok`` (B,) booleans, the values of ``field`` row after row bit
+    for bit. The engine then evaluates the dense output's extra stages of many steps in one
+    call of it (the rows it flags redone as above); without it, one ``field`` call a stage.
     """
 
     def model_field(self) -> Callable[[np.ndarray], tuple[np.ndarray, bool]] | None: ...
