@@ -1193,28 +1193,36 @@ class Robot:
 
     # ------------------------------------------------------------------ limits and friction
     def _urdf_limit(self, attribute: str, from_model: FloatArray) -> FloatArray:
-        """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none."""
-        out = np.full(self.n, np.inf)
+        """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none
+        (the URDF read once per attribute, a copy of the values returned)."""
         if self._urdf_xml is not None:
-            try:
-                root = ET.fromstring(self._urdf_xml)
-            except ET.ParseError:  # pragma: no cover - parsed once already
-                root = None
-            given: dict[str, float] = {}
-            for joint in [] if root is None else root.findall("joint"):
-                lim = joint.find("limit")
-                if lim is not None and lim.get(attribute) is not None:
-                    try:
-                        given[joint.get("name", "")] = float(lim.get(attribute, ""))
-                    except ValueError:
-                        continue
-            for i, c in enumerate(self.coordinate_names):
-                if c in given and math.isfinite(given[c]):
-                    out[i] = abs(given[c])
-            return out
+            cache = self.__dict__.setdefault("_urdf_limits", {})
+            if attribute not in cache:
+                cache[attribute] = self._read_urdf_limit(attribute)
+            return cast("FloatArray", cache[attribute].copy())
         vals = self.from_tangent(np.asarray(from_model, dtype=float))
         usable = np.isfinite(vals) & (np.abs(vals) < PINOCCHIO_NO_LIMIT)
         return np.where(usable, np.abs(vals), np.inf)
+
+    def _read_urdf_limit(self, attribute: str) -> FloatArray:
+        """``<limit attribute=...>`` of the URDF per coordinate (inf where none)."""
+        out = np.full(self.n, np.inf)
+        try:
+            root = ET.fromstring(cast(str, self._urdf_xml))
+        except ET.ParseError:  # pragma: no cover - parsed once already
+            return out
+        given: dict[str, float] = {}
+        for joint in root.findall("joint"):
+            lim = joint.find("limit")
+            if lim is not None and lim.get(attribute) is not None:
+                try:
+                    given[joint.get("name", "")] = float(lim.get(attribute, ""))
+                except ValueError:
+                    continue
+        for i, c in enumerate(self.coordinate_names):
+            if c in given and math.isfinite(given[c]):
+                out[i] = abs(given[c])
+        return out
 
     @property
     def effort_limits(self) -> FloatArray:
@@ -1250,7 +1258,7 @@ class Robot:
         ``pin.Model`` pickles itself exactly (Pinocchio's serialization), so a robot whose
         model was edited after loading arrives as it is, not as its URDF says."""
         state = self.__dict__.copy()
-        for key in ("data", "_data0"):
+        for key in ("data", "_data0", "_urdf_limits"):
             state.pop(key, None)
         state["_visual_model"] = None
         state["springs"] = dict(self.springs)  # a mappingproxy does not pickle

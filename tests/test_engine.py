@@ -359,6 +359,12 @@ def test_velocity_limits_are_reported(ctrl, robot):
     plant = pp.Robot.from_urdf(xml, actuated=["cart"])
     np.testing.assert_array_equal(plant.velocity_limits, [100.0, 0.5])
     np.testing.assert_array_equal(plant.effort_limits, [0.0, 1000.0])
+    # read from the URDF once: each call gets its own copy, and pickling drops the cache
+    plant.velocity_limits[1] = 7.0
+    np.testing.assert_array_equal(plant.velocity_limits, [100.0, 0.5])
+    back = pickle.loads(pickle.dumps(plant))
+    assert "_urdf_limits" not in back.__dict__
+    np.testing.assert_array_equal(back.velocity_limits, [100.0, 0.5])
     tr = pp.simulate(ctrl, Q0, t_final=3.0, n_out=301, plant=plant)
     rep = tr.velocity_limit
     ratio = np.abs(tr.v) / [100.0, 0.5]
