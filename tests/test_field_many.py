@@ -6,27 +6,22 @@ one compiled call. The engine's fused vector field has ``rhs.many(ts, X)`` on to
 ``LeanDOP853`` evaluates the three extra stages of the dense output of every step it holds
 with it, at the flush. Checked here: ``many`` against the field called row after row (the
 same bits, the same flags, the same det K left for the stop condition) on every model the
-fields serve; rows the field flags (a singular gain, a non-finite state) redone by the
-engine's checked field, which names the cause, each evaluation counted once; a field
-without ``many`` evaluated row by row; whole recorded runs with the stages made together
-against runs that make them in each step (the same steps, nfev, states and samples, bit
-for bit), the extra stages made only at the flushes.
+fields serve, for the PID-PBC and the LQR; whole recorded runs with the stages made
+together against runs that make them in each step (the same steps, nfev, states and
+samples, bit for bit), the extra stages made only at the flushes. The rows the field flags
+(redone by the engine's checked field) and a field without ``many`` are checked in
+tests/test_fused_field.py.
 """
 
 from __future__ import annotations
-
-import inspect
-import math
 
 import numpy as np
 import pytest
 
 import pidpbc_pin as pp
 from pidpbc_pin import _kernels
-from pidpbc_pin.errors import GainError
-from pidpbc_pin.simulation import closed_loop, options
+from pidpbc_pin.simulation import closed_loop
 from pidpbc_pin.simulation.dop853 import LeanDOP853
-from pidpbc_pin.simulation.engine import simulate
 
 pytestmark = pytest.mark.skipif(
     _kernels.closed_loop_field_many_compiled is None, reason="Numba is not installed"
@@ -69,29 +64,6 @@ def _states(ctrl, rows, seed):
     return X
 
 
-def _loop(ctrl, q0, **changes):
-    kw = {
-        k: p.default
-        for k, p in inspect.signature(simulate).parameters.items()
-        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
-    }
-    kw.update(changes)
-    return closed_loop.ClosedLoop(options.make_options(ctrl, q0, None, 2.0, (), kw))
-
-
-def _singular_pendulum_angle(ctrl):
-    """A root in q_u of det K(q_u) of the inclined cart-pendulum."""
-    from scipy.optimize import brentq
-
-    def det(qu):
-        return ctrl.det_gain(np.array([qu, 0.0]))
-
-    grid = np.linspace(-math.pi, math.pi, 721)
-    vals = [det(qu) for qu in grid]
-    i = next(j for j in range(len(grid) - 1) if vals[j] * vals[j + 1] < 0)
-    return brentq(det, grid[i], grid[i + 1], xtol=1e-15)
-
-
 @pytest.mark.parametrize(("kind", "name"), CONTROLLERS)
 def test_many_is_the_field_row_after_row(kind, name):
     ctrl = _controller(kind, name)
@@ -111,63 +83,6 @@ def test_many_is_the_field_row_after_row(kind, name):
         q, v, z = X[-1, :n].copy(), X[-1, n : 2 * n].copy(), X[-1, 2 * n :].copy()
         assert ctrl.stop_margin(q, v, z) == ctrl.evaluate(q, v, z)[2]
         assert X.shape[1] == 2 * n + m
-
-
-def test_many_flags_the_rows_the_field_flags():
-    ctrl = _pidpbc("cart_pendulum_incline")
-    field = ctrl.model_field()
-    X = _states(ctrl, 6, seed=3)
-    X[2, 0] = _singular_pendulum_angle(ctrl)
-    X[4, 3] = np.nan
-    out, ok = field.many(X)
-    assert ok.tolist() == [True, True, False, True, False, True]
-    for j, x in enumerate(X):
-        dx, good = field(x)
-        assert good == ok[j] and np.array_equal(dx, out[j], equal_nan=True), j
-
-
-def test_the_engine_redoes_the_flagged_rows_by_its_checked_field():
-    ctrl = _pidpbc("cart_pendulum_incline")
-    loop = _loop(ctrl, np.array([0.35, -0.6]))
-    assert loop.fused
-    rhs = loop.continuous_rhs()
-    X = np.array([loop.initial_state() for _ in range(5)])
-    X[:, 0] += np.linspace(-0.1, 0.1, 5)
-    X[3, 0] = _singular_pendulum_angle(ctrl)
-    ts = np.linspace(0.0, 0.4, 5)
-    got = rhs.many(ts, X)
-    assert loop.monitor.nfev == 5  # four by the field, one by the checked field
-    assert np.all(np.isnan(got[3])) and loop.monitor.bad_status == "singular_gain"
-    assert "K(q_u) is singular" in loop.monitor.bad_what
-    for j in (0, 1, 2, 4):
-        assert np.array_equal(got[j], loop.rhs(float(ts[j]), X[j])), j
-
-
-class _FieldWithoutMany(pp.PIDPBC):
-    """The paper's controller whose fused field refuses q_a > 0 and has no ``many``."""
-
-    def model_field(self):
-        inner = super().model_field()
-
-        def field(x):
-            if x[1] > 0.0:
-                raise GainError("this field is not defined for q_a > 0")
-            return inner(x)
-
-        return field
-
-
-def test_a_field_without_many_is_evaluated_row_by_row():
-    base = _pidpbc("cart_pendulum_incline")
-    ctrl = _FieldWithoutMany(base.robot, base.gains, base.q_star)
-    loop = _loop(ctrl, np.array([0.35, -0.6]))
-    rhs = loop.continuous_rhs()
-    X = np.array([loop.initial_state() for _ in range(4)])
-    X[:, 1] = [-0.3, 0.2, -0.1, 0.4]  # two rows the field refuses: the checked field
-    got = rhs.many(np.zeros(4), X)
-    for j in range(4):
-        assert np.array_equal(got[j], loop.rhs(0.0, X[j])), j
-    assert np.all(np.isfinite(got))
 
 
 def _run(ctrl, q0, setpoints):

@@ -253,3 +253,52 @@ def test_a_controller_pickles_after_a_fused_run():
     assert "_field" not in back.__dict__ and back.model_field() is not None
     again = pp.simulate(back, np.array([0.35, -0.6]), t_final=0.5, n_out=2)
     assert np.array_equal(again.q, tr.q)
+
+
+# ---------------------------------------------------------------------- the field at many states
+# (the dense output's extra stages take it: tests/test_field_many.py)
+
+
+def test_many_flags_the_rows_the_field_flags():
+    ctrl = _controller("cart_pendulum_incline")
+    field = ctrl.model_field()
+    loop = _loop(ctrl, np.array([0.35, -0.6]))
+    X = np.array([loop.initial_state() for _ in range(6)])
+    X[:, 0] += np.linspace(-0.2, 0.2, 6)
+    X[2, 0] = _singular_state(ctrl)
+    X[4, 3] = np.nan
+    out, ok = field.many(X)
+    assert ok.tolist() == [True, True, False, True, False, True]
+    for j, x in enumerate(X):
+        dx, good = field(x)
+        assert good == ok[j] and np.array_equal(dx, out[j], equal_nan=True), j
+
+
+def test_the_engine_redoes_the_rows_the_field_flags_by_its_checked_field():
+    ctrl = _controller("cart_pendulum_incline")
+    loop = _loop(ctrl, np.array([0.35, -0.6]))
+    assert loop.fused
+    rhs = loop.continuous_rhs()
+    X = np.array([loop.initial_state() for _ in range(5)])
+    X[:, 0] += np.linspace(-0.1, 0.1, 5)
+    X[3, 0] = _singular_state(ctrl)
+    ts = np.linspace(0.0, 0.4, 5)
+    got = rhs.many(ts, X)
+    assert loop.monitor.nfev == 5  # four by the field, one by the checked field
+    assert np.all(np.isnan(got[3])) and loop.monitor.bad_status == "singular_gain"
+    assert "K(q_u) is singular" in loop.monitor.bad_what
+    for j in (0, 1, 2, 4):
+        assert np.array_equal(got[j], loop.rhs(float(ts[j]), X[j])), j
+
+
+def test_a_field_without_many_is_evaluated_row_by_row():
+    base = _controller("cart_pendulum_incline")
+    ctrl = _RaisingField(base.robot, base.gains, base.q_star)  # its field has no `many`
+    loop = _loop(ctrl, np.array([0.35, -0.6]))
+    rhs = loop.continuous_rhs()
+    X = np.array([loop.initial_state() for _ in range(4)])
+    X[:, 1] = [-0.3, 0.2, -0.1, 0.4]  # two rows the field refuses: the checked field
+    got = rhs.many(np.zeros(4), X)
+    for j in range(4):
+        assert np.array_equal(got[j], loop.rhs(0.0, X[j])), j
+    assert np.all(np.isfinite(got))
