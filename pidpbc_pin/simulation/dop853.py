@@ -329,6 +329,14 @@ class LeanDOP853(DOP853):
             _add_scaled(dy, h, y_old)
             K[s] = fun(t_old + c * h, dy)  # scipy's np.asarray, by the row's assignment
 
+    def _stages_of_held_step(self) -> None:
+        """The extra stages of the step about to be held: made now, or (with ``fun.many``)
+        counted now and made at the flush with those of the other steps held."""
+        if self._many is None:
+            self._extra_stages()
+        else:
+            self.nfev += len(self._extra)
+
     def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
         """The three extra stages of every step held (blocks P (m, 18, n), scalars S (m, 4)
         of :class:`_Pending`) into their rows 13-15, stage after stage: scipy's product
@@ -356,10 +364,7 @@ class LeanDOP853(DOP853):
         j = k + int(np.searchsorted(t_out[k:], t_hi, side="right"))
         if j > k:
             self._pending.into(t_out, out)
-            if self._many is None:
-                self._extra_stages()
-            else:  # made by the flush below
-                self.nfev += len(self._extra)
+            self._stages_of_held_step()
             pend = self._pending
             pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
             pend.flush()
@@ -385,10 +390,7 @@ class LeanDOP853(DOP853):
         if j > k:
             if out is not pend.out or t_out is not pend.t_out:
                 pend.into(t_out, out)
-            if self._many is None:
-                self._extra_stages()
-            else:  # evaluated at the flush, with those of the other steps held
-                self.nfev += len(self._extra)
+            self._stages_of_held_step()
             # the step held (pend.hold inlined: one compiled call a step)
             m = pend.m
             _keep(pend.blocks, pend.scalars, m, self.K_extended, self.y_old, self.y,
