@@ -48,7 +48,7 @@ from typing import TYPE_CHECKING, Literal, cast
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels, validation
+from . import _equilibrium, _kernels, validation
 from .errors import (
     ConfigurationError,
     EquilibriumError,
@@ -245,9 +245,13 @@ class PIDPBC:
         q_star: desired equilibrium (n,), paper order (q_u*, q_a*); q_u* must satisfy
             grad V_u(q_u*) = 0 (eq. (25) [nabvu1]), q_a* is arbitrary. ``"nearest"``: the
             assignable equilibrium found by a root find of grad V_u(q_u) = 0 started from
-            ``q_star_guess`` (default q = 0), with q_a* taken from the guess; the result is
-            :attr:`q_star` and :attr:`equilibrium_note` reports it (CAD files put q_u = 0 a
-            few microradians off the equilibrium).
+            ``q_star_guess`` (default q = 0), with q_a* taken from the guess: the root the
+            root find reaches from the guess or, when nearer, one of those a seeded
+            multi-start search within the joint limits lists (the search of
+            :func:`~pidpbc_pin.equilibria`; continuous joints modulo 2 pi); the result is
+            :attr:`q_star` and :attr:`equilibrium_note` reports it with its type (minimum,
+            maximum or saddle of V_u: hanging, upright...). CAD files put q_u = 0 or pi a
+            few microradians off the equilibrium.
         cancel_potential: True: the preliminary feedback u = tau - grad V_a (eq. (4) [utau]) of
             Prop. 3; False: no cancellation (Prop. 4), which requires A8.
         derivative: "exact" (eq. (14) [bark], the derivative evaluated exactly) or "filtered"
@@ -267,7 +271,9 @@ class PIDPBC:
         assumption_tol: relative tolerance of the class check
             (``check_assumptions(..., tolerance=assumption_tol)``), default ``None``:
             :data:`~pidpbc_pin.assumptions.TOL_EXACT`.
-        q_star_guess: start of the root find when ``q_star="nearest"`` (n,).
+        q_star_guess: where to look when ``q_star="nearest"`` (n,) [rad or m]: the guess of
+            q_u* and the q_a* taken; ``[3.14, 0]`` picks the upright state of a pendulum
+            that hangs at 0.
 
     Raises:
         NotInClassError: robot outside the class, or A8 fails when cancel_potential=False.
@@ -472,11 +478,11 @@ class PIDPBC:
                     f"{full_precision(start[:s])} did not converge to an assignable "
                     "equilibrium; give another q_star_guess"
                 )
-            q = np.concatenate([found, start[s:]])
-            residual = float(np.linalg.norm(robot.potential_gradient(q)[:s]))
+            q = np.concatenate([found.q_u, start[s:]])
             note = (
                 f"q* = nearest assignable equilibrium from the guess {full_precision(start)}: "
-                f"q* = {full_precision(q)} (|grad V_u(q_u*)| = {residual:.3g}, tolerance "
+                f"q* = {full_precision(q)}, a {found.label} of V_u (|grad V_u(q_u*)| = "
+                f"{found.residual:.3g}, tolerance "
                 f"{self.equilibrium_tol * self.robot.gradient_scale():.3g})"
             )
             return q, note
@@ -500,35 +506,18 @@ class PIDPBC:
             "equilibrium (Prop. 2 needs grad V_u(q_u*) = 0)",
             residual=residual,
             tolerance=self.equilibrium_tol * scale,
-            nearest=nearest,
+            nearest=None if nearest is None else nearest.q_u,
             q_a=q_star[s:],
         )
 
-    def _nearest_equilibrium(self, q_star: FloatArray) -> FloatArray | None:
-        """Root of grad V_u(q_u, q_a*) = 0 from q_u*, by ``scipy.optimize.root`` (hybr)
-        with the analytical Hessian; ``None`` unless it meets the tolerance."""
-        from scipy.optimize import root
-
-        robot = self.robot
-        s = robot.s
-        qa = q_star[s:]
-
-        def fun(qu: FloatArray) -> FloatArray:
-            return robot.potential_gradient(np.concatenate([qu, qa]))[:s]
-
-        def jac(qu: FloatArray) -> FloatArray:
-            return robot.potential_hessian(np.concatenate([qu, qa]))[:s, :s]
-
-        try:
-            sol = root(fun, q_star[:s], jac=jac, method="hybr", options={"xtol": ROOT_XTOL})
-        except Exception:  # pragma: no cover - scipy failure modes
-            return None
-        if not np.all(np.isfinite(sol.x)):
-            return None
-        x = np.asarray(sol.x, dtype=float)
-        if np.linalg.norm(fun(x)) <= self.equilibrium_tol * self.robot.gradient_scale():
-            return x
-        return None
+    def _nearest_equilibrium(self, q_star: FloatArray) -> _equilibrium.Stationary | None:
+        """The assignable q_u* nearest to q_star[:s] at q_a = q_star[s:]
+        (:func:`pidpbc_pin._equilibrium.nearest`: the root find from q_u*, ``hybr`` with the
+        analytical Hessian, and the seeded multi-start search of the joint limits), with its
+        type; ``None`` when no root meets the tolerance."""
+        tol_abs = self.equilibrium_tol * self.robot.gradient_scale()
+        found = _equilibrium.nearest(self.robot, q_star, tol_abs=tol_abs, xtol=ROOT_XTOL)
+        return None if found is None else found[0]
 
     # ------------------------------------------------------------------ dynamic terms
     def _gamma(self, X: FloatArray) -> FloatArray:
@@ -716,8 +705,11 @@ class PIDPBC:
         """Torque of the static state feedback where z1 = :meth:`initial_integrator` (q)."""
         return self.torque(q, v, self.initial_integrator(q), z2)
 
-    def with_setpoint(self, q_star: ArrayLike | Literal["nearest"]) -> PIDPBC:
-        """The same controller for another equilibrium (validated; gains unchanged)."""
+    def with_setpoint(
+        self, q_star: ArrayLike | Literal["nearest"], *, q_star_guess: ArrayLike | None = None
+    ) -> PIDPBC:
+        """The same controller for another equilibrium (validated; gains unchanged);
+        ``"nearest"`` with ``q_star_guess`` as in :class:`PIDPBC`."""
         new = type(self)(
             self.robot,
             self.gains,
@@ -728,6 +720,7 @@ class PIDPBC:
             check_class=self.report is not None,
             equilibrium_tol=self.equilibrium_tol,
             assumption_tol=self.assumption_tol,
+            q_star_guess=q_star_guess,
             _report=self.report,
         )
         new.form = self.form

@@ -1,5 +1,6 @@
-"""The analysis layer: linearisation, the LQR baseline, gain synthesis, regions of attraction
-and side-by-side comparison. Sits above the robot, the checker, the controller and the engine.
+"""The analysis layer: linearisation, the LQR baseline, gain synthesis, regions of attraction,
+the assignable equilibria and side-by-side comparison. Sits above the robot, the checker, the
+controller and the engine.
 
 Its public names are re-exported by :mod:`pidpbc_pin` (``pp.linearize``, ``pp.LQR``...).
 """
@@ -9,6 +10,7 @@ from __future__ import annotations
 from .actuations import ActuationChoice, ActuationTable, find_actuations
 from .basin import BasinMap, basin_map
 from .compare import Comparison, Scenarios, compare
+from .equilibria import Equilibrium, EquilibriumTable, equilibria, nearest_equilibrium
 
 # Imported eagerly: the submodule ``linearize`` shares its name with the function it exports,
 # and this binding must win over the one the import system makes for the submodule.
@@ -23,6 +25,8 @@ __all__ = [
     "BasinMap",
     "Comparison",
     "ControlUnavailable",
+    "Equilibrium",
+    "EquilibriumTable",
     "LQR",
     "Linearization",
     "NominalRun",
@@ -33,8 +37,10 @@ __all__ = [
     "basin_map",
     "bryson_weights",
     "compare",
+    "equilibria",
     "find_actuations",
     "linearize",
+    "nearest_equilibrium",
     "nominal_run",
     "region_of_attraction",
     "tune_gains",
