@@ -4,20 +4,27 @@
 
     pidpbc check URDF --actuated J [J ...] [--samples N] [--seed S] [--tol RTOL] [--json]
     pidpbc check URDF --all-actuations [--max-actuated K] [--samples N] [--seed S] [--json]
-    pidpbc tune URDF [--actuated J ...] --q-star Q [Q ...] [--domain J=LO:HI ...] \\
-        [--objective decay|region] [--samples N] [--seed S] [--json]
+    pidpbc tune URDF [--actuated J ...] --q-star Q [Q ...] (or: --q-star nearest [--near Q ...]) \\
+        [--domain J=LO:HI ...] [--objective decay|region] [--samples N] [--seed S] [--json]
     pidpbc simulate URDF --actuated J [J ...] --gains ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. \\
-        --q-star Q [Q ...] (or: --q-star nearest) --q0 Q [Q ...] --t-final T --out DIR \\
-        [--tol RTOL] [--equilibrium-tol RTOL]
+        --q-star Q [Q ...] (or: --q-star nearest [--near Q ...]) --q0 Q [Q ...] --t-final T \\
+        --out DIR [--tol RTOL] [--equilibrium-tol RTOL]
+    pidpbc equilibria URDF [--actuated J ...] [--q-a Q ...] [--near Q ...] [--json]
     pidpbc demo [--out DIR]
 
-``URDF`` is a path to a ``.urdf`` file or the name of a bundled model
-(``pidpbc check cart_pendulum_incline``). Exit codes: 0 success (``check``: in class),
-1 not in class (``check``'s verdict, or a robot that ``simulate`` cannot control because it
-fails an assumption; ``check --all-actuations``: no choice in class; ``tune``: no gains meet
-the conditions) / simulation did not succeed, 2 bad input (the error's message on
-stderr, no traceback), 130 interrupted by Ctrl-C (one line on stderr). Files are written to
-a temporary name and renamed when complete: an interrupted run never leaves a truncated one.
+``--q-star nearest`` is the assignable equilibrium (grad V_u(q_u*) = 0) nearest to q = 0, or to
+the guess ``--near`` (n numbers, or the s unactuated ones with q_a* = 0): ``--near 3.14 0``
+picks a pendulum's upright state; the pick and its type (minimum, maximum or saddle of V_u)
+are printed. ``pidpbc equilibria`` lists them all.
+
+``URDF`` is a path to a ``.urdf`` file or the name of a bundled model (``pidpbc check
+cart_pendulum_incline``). Exit codes: 0 success (``check``: in class), 1 not in class
+(``check``'s verdict, or a robot that ``simulate`` cannot control because it fails an
+assumption; ``check --all-actuations``: no choice in class; ``tune``: no gains meet the
+conditions; ``equilibria``: none found) / simulation did not succeed, 2 bad input (the error's
+message on stderr, no traceback), 130 interrupted by Ctrl-C (one line on stderr). Files are
+written to a temporary name and renamed when complete: an interrupted run never leaves a
+truncated one.
 """
 
 from __future__ import annotations
@@ -35,7 +42,7 @@ from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
 
-from .errors import GainError, NotInClassError, PidPbcError
+from .errors import GainError, NotInClassError, PidPbcError, full_precision
 from .errors import UsageError as _Usage
 
 if TYPE_CHECKING:
@@ -69,6 +76,8 @@ DEFAULT_EQUILIBRIUM_TOLERANCE = 1e-8
 MAX_SUBSETS = 4096
 #: ``--maxiter`` of tune (``tune_gains(maxiter=...)``).
 DEFAULT_MAXITER = 30
+#: ``--starts`` of equilibria (``pidpbc_pin._equilibrium.STARTS``).
+DEFAULT_STARTS = 64
 #: ``--t-final`` of simulate [s].
 DEFAULT_T_FINAL = 10.0
 #: Width of the progress bar [characters].
@@ -194,17 +203,60 @@ def _vector(
     return arr
 
 
-def _q_star(values: Sequence[str], n: int) -> np.ndarray | Literal["nearest"]:
-    """``--q-star``: n numbers, or the word ``nearest``."""
+def _q_star(
+    values: Sequence[str], robot: Robot, near: Sequence[float] | None
+) -> tuple[np.ndarray | Literal["nearest"], np.ndarray | None]:
+    """``--q-star`` and ``--near``: (n numbers or the word ``nearest``, the guess (n,) or None).
+
+    ``--near`` takes n numbers, or the s unactuated ones (q_a* = 0), and only goes with
+    ``--q-star nearest``.
+    """
+    n = robot.n
     if len(values) == 1 and values[0].strip().lower() == "nearest":
-        return "nearest"
+        return "nearest", None if near is None else _guess(near, robot)
+    if near is not None:
+        raise _Usage(
+            "--near is the guess of --q-star nearest; with --q-star given as numbers it has "
+            "no use: drop --near, or give --q-star nearest --near " + " ".join(map(str, near))
+        )
     try:
         numbers = [float(v) for v in values]
     except ValueError as exc:
         raise _Usage(
             f"--q-star expects {n} numbers or the word 'nearest', got {' '.join(values)!r}"
         ) from exc
-    return _vector(numbers, n, "--q-star")
+    return _vector(numbers, n, "--q-star"), None
+
+
+def _guess(near: Sequence[float], robot: Robot) -> np.ndarray:
+    """``--near``: n numbers, or s numbers completed with q_a = 0."""
+    if len(near) == robot.s and robot.s != robot.n:
+        return np.concatenate([np.asarray(near, dtype=float), np.zeros(robot.m)])
+    if len(near) != robot.n:
+        raise _Usage(
+            f"--near has {len(near)} numbers; expected {robot.n} (q in the order "
+            f"{', '.join(robot.coordinate_names)}) or {robot.s} (q_u only)"
+        )
+    return np.asarray(near, dtype=float)
+
+
+def _resolved_q_star(args: argparse.Namespace, robot: Robot) -> np.ndarray:
+    """``--q-star`` (and ``--near``) as numbers: ``nearest`` resolved by
+    :func:`~pidpbc_pin.nearest_equilibrium`, the pick printed (on stderr with ``--json``)."""
+    from .analysis.equilibria import nearest_equilibrium
+
+    q_star, guess = _q_star(args.q_star, robot, args.near)
+    if not isinstance(q_star, str):
+        return q_star
+    start = np.zeros(robot.n) if guess is None else guess
+    picked = nearest_equilibrium(robot, start)
+    print(
+        f"{robot.name}: q* = nearest assignable equilibrium from the guess "
+        f"{full_precision(start)}: q* = {full_precision(picked.q_star)}, a {picked.label} "
+        f"of V_u (|grad V_u(q_u*)| = {picked.residual:.3g})",
+        file=sys.stderr if getattr(args, "json", False) else sys.stdout,
+    )
+    return np.array(picked.q_star)
 
 
 def _tolerance(text: str) -> float:
@@ -330,7 +382,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from .analysis.tuning import tune_gains
 
     robot = _load_robot(args.urdf, args.actuated)
-    q_star = _vector(args.q_star, robot.n, "--q-star")
+    q_star = _resolved_q_star(args, robot)
     try:
         res = tune_gains(
             robot,
@@ -361,7 +413,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     robot = _load_robot(args.urdf, args.actuated)
     gains = _parse_gains(args.gains)
     out = _output_dir(args.out)
-    q_star = _q_star(args.q_star, robot.n)
+    q_star, guess = _q_star(args.q_star, robot, args.near)
     q0_given = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
     v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
     derivative = "filtered" if args.filtered else "exact"
@@ -377,6 +429,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         cancel_potential=not args.no_cancel,
         derivative=derivative,
         assumption_tol=args.tol,
+        q_star_guess=guess,
         **kw,
     )
     if isinstance(q_star, str):
@@ -402,6 +455,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     for f in files:
         print(f"wrote {f}")
     return EXIT_OK if traj.success else EXIT_NOT_IN_CLASS
+
+
+def _cmd_equilibria(args: argparse.Namespace) -> int:
+    """``pidpbc equilibria``: the assignable equilibria and their type, or the one nearest to
+    ``--near``."""
+    from .analysis.equilibria import equilibria, nearest_equilibrium
+
+    robot = _load_robot(args.urdf, args.actuated)
+    q_a = None if args.q_a is None else _vector(args.q_a, robot.m, "--q-a")
+    tol = DEFAULT_EQUILIBRIUM_TOLERANCE if args.equilibrium_tol is None else args.equilibrium_tol
+    if args.near is not None:
+        if q_a is not None:
+            raise _Usage("--q-a and --near both give q_a*: give q_a* inside --near")
+        entry = nearest_equilibrium(robot, _guess(args.near, robot), equilibrium_tol=tol)
+        print(json.dumps(entry.to_dict(), indent=2) if args.json else entry)
+        return EXIT_OK
+    table = equilibria(robot, q_a, equilibrium_tol=tol, starts=args.starts)
+    print(json.dumps(table.to_dict(), indent=2) if args.json else table)
+    return EXIT_OK if len(table) else EXIT_NOT_IN_CLASS
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -462,14 +534,14 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- entry point
 def build_parser() -> argparse.ArgumentParser:
     """The ``pidpbc`` parser: one sub-command a builder (``check``, ``tune``, ``simulate``,
-    ``demo``)."""
+    ``equilibria``, ``demo``)."""
     p = _Parser(
         prog="pidpbc",
         description="PID passivity-based control of underactuated robots "
         "(Romero, Donaire, Ortega 2018) on any URDF.",
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for add in (_add_check, _add_tune, _add_simulate, _add_demo):
+    for add in (_add_check, _add_tune, _add_simulate, _add_equilibria, _add_demo):
         add(sub)
     return p
 
@@ -528,11 +600,12 @@ def _add_tune(sub: Any) -> None:
     t.add_argument(
         "--q-star",
         nargs="+",
-        type=float,
         required=True,
         metavar="Q",
-        help="equilibrium (q_u*, q_a*) [rad, m]",
+        help="equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
+        "equilibrium nearest to q = 0 (or to --near)",
     )
+    _add_near(t)
     t.add_argument(
         "--domain",
         nargs="+",
@@ -568,6 +641,17 @@ def _add_tune(sub: Any) -> None:
     t.set_defaults(func=_cmd_tune)
 
 
+def _add_near(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--near",
+        nargs="+",
+        type=float,
+        metavar="Q",
+        help="with --q-star nearest: the guess, n numbers or the unactuated ones "
+        "(e.g. --near 3.14 0 for a pendulum's upright state)",
+    )
+
+
 def _add_no_cancel(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-cancel", action="store_true", help="do not cancel V_a (Prop. 4; needs A8)"
@@ -586,8 +670,9 @@ def _add_simulate(sub: Any) -> None:
         required=True,
         metavar="Q",
         help="equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
-        "equilibrium nearest to q = 0",
+        "equilibrium nearest to q = 0 (or to --near)",
     )
+    _add_near(s)
     s.add_argument(
         "--tol",
         type=_tolerance,
@@ -633,6 +718,38 @@ def _add_simulate(sub: Any) -> None:
 
 def _add_quiet(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_equilibria(sub: Any) -> None:
+    """``pidpbc equilibria``: the assignable equilibria (grad V_u(q_u*) = 0) and their type."""
+    e = sub.add_parser(
+        "equilibria", help="list the assignable equilibria q* and their type (hanging, upright)"
+    )
+    _add_urdf(e)
+    e.add_argument("--actuated", nargs="+", metavar="J")
+    e.add_argument("--q-a", nargs="+", type=float, metavar="Q", help="q_a* of the list (0)")
+    e.add_argument(
+        "--near",
+        nargs="+",
+        type=float,
+        metavar="Q",
+        help="print only the equilibrium nearest to this q (n numbers, or the unactuated ones)",
+    )
+    e.add_argument(
+        "--equilibrium-tol",
+        type=_tolerance,
+        metavar="RTOL",
+        help="relative tolerance on grad V_u(q_u*) = 0 (default "
+        f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
+    )
+    e.add_argument(
+        "--starts",
+        type=int,
+        default=DEFAULT_STARTS,
+        help=f"starts of the multi-start root find ({DEFAULT_STARTS})",
+    )
+    e.add_argument("--json", action="store_true", help="print the list as JSON")
+    e.set_defaults(func=_cmd_equilibria)
 
 
 def _add_demo(sub: Any) -> None:

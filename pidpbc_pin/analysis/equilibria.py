@@ -259,9 +259,13 @@ class EquilibriumTable(Result):
             f"{domain_text(self.coordinate_names[:s], self.box)}; scipy.optimize.root (hybr) "
             f"with the analytical Hessian; {self.evaluations} gradient evaluations, "
             f"{self.failed} starts reached no root. Tolerance |grad V_u| <= "
-            f"{self.tolerance:.3g}; roots within {DEDUP_TOL:g} merged; Hessian eigenvalues "
-            f"within {self.hessian_tolerance:.3g} of 0 count as 0. Evidence on the starts, "
-            "not a proof."
+            f"{self.tolerance:.3g}; roots within {DEDUP_TOL:g} merged"
+            + (
+                f"; Hessian eigenvalues within {self.hessian_tolerance:.3g} of 0 count as 0"
+                if len(self.flat) < s
+                else ""
+            )
+            + ". Evidence on the starts, not a proof."
         ]
 
     def _repr_items(self) -> list[str]:

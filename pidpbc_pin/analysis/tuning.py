@@ -707,6 +707,7 @@ def tune_gains(
     popsize: int = 8,
     region_samples: int = 1024,
     mix_evaluations: int = MIX_EVALUATIONS,
+    q_star_guess: ArrayLike | None = None,
 ) -> TuningResult:
     """Gains of the PID-PBC that satisfy A5, A7 (and Lemma 1 where possible) on a domain,
     maximising the decay rate of the linearised closed loop or the certified region.
@@ -743,7 +744,9 @@ def tune_gains(
 
     Args:
         robot: a :class:`~pidpbc_pin.Robot` in the class.
-        q_star: the equilibrium (n,), assignable (eq. (25) [nabvu1]).
+        q_star: the equilibrium (n,), assignable (eq. (25) [nabvu1]), or ``"nearest"``
+            (the assignable equilibrium nearest to ``q_star_guess``, as in
+            :class:`~pidpbc_pin.PIDPBC`).
         domain: configuration box where the conditions must hold (as for
             :func:`~pidpbc_pin.check_assumptions`; ``None``: the robot's default domain).
         objective: ``"decay"``, ``"region"`` or a mapping of weights (above).
@@ -755,6 +758,7 @@ def tune_gains(
         maxiter, popsize: differential evolution's budget.
         region_samples: samples of the certified region computed for the result.
         mix_evaluations: budget of the second stage of a mixed objective.
+        q_star_guess: with ``q_star="nearest"``: where to look (n,) (default q = 0).
 
     Returns:
         A :class:`TuningResult`: gains, controller, decay rate, GainReport, certified region,
@@ -788,7 +792,14 @@ def tune_gains(
     weights = _weights(objective)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
-    probe = PIDPBC(robot, Gains(ke=1.0, ka=1.0, ku=2.0), q_star, cancel_potential, _report=report)
+    probe = PIDPBC(
+        robot,
+        Gains(ke=1.0, ka=1.0, ku=2.0),
+        q_star,
+        cancel_potential,
+        q_star_guess=q_star_guess,
+        _report=report,
+    )
     q_eq = probe.q_star
     box = validation.domain(robot, domain)
     if np.any(q_eq < box[0]) or np.any(q_eq > box[1]):
