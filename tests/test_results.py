@@ -40,6 +40,8 @@ RESULTS = (
     "BasinMap",
     "Comparison",
     "BatchResult",
+    "EquilibriumTable",
+    "Equilibrium",
 )
 #: The methods the base writes once: no result class may define its own.
 WRITTEN_ONCE = ("to_dict", "to_json", "__repr__", "__str__", "_repr_html_", "_render")
@@ -115,6 +117,8 @@ def results(incline, paper, lqr):
             labels=["PID-PBC", "LQR"],
         ),
         "BatchResult": pp.simulate_many(paper, q0s, t_final=2.0, n_jobs=1),
+        "EquilibriumTable": pp.equilibria(incline),
+        "Equilibrium": pp.nearest_equilibrium(incline, [3.0, 0.2]),
     }
 
 
@@ -241,6 +245,20 @@ ROUND_TRIPS = {
         (("q0", 2), r.q0[2]),
         (("status",), r.status),
     ],
+    "EquilibriumTable": lambda r: [
+        (("entries", 0, "q_star"), r[0].q_star),
+        (("entries", 2, "residual"), r[2].residual),
+        (("entries", 1, "eigenvalues"), r[1].eigenvalues),
+        (("tolerance",), r.tolerance),
+        (("box", "upper"), r.box[1]),
+        (("evaluations",), r.evaluations),
+    ],
+    "Equilibrium": lambda r: [
+        (("q_star",), r.q_star),
+        (("residual",), r.residual),
+        (("kind",), r.kind),
+        (("eigenvalues",), r.eigenvalues),
+    ],
 }
 
 
@@ -308,6 +326,17 @@ FIGURES = {
         f"max {np.max(r.error_norm[r.success]):.3g}",
         "run 2 (error)",
         f"wall {np.median(r.wall_time) * 1e3:.3g} ms",
+    ],
+    "EquilibriumTable": lambda r: [
+        "3 assignable q_u*",
+        "maximum (upright)",
+        f"{r[1].residual:.2g}",
+        "64 starts (grid)",
+    ],
+    "Equilibrium": lambda r: [
+        "a minimum (hanging) of V_u",
+        f"{r.residual:.3g}",
+        "[3.141592653589793, 0.2]",
     ],
 }
 
