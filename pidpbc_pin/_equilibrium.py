@@ -49,8 +49,9 @@ start can be missed (more ``starts`` narrow the grid).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -203,30 +204,30 @@ class _Problem:
 
     def solve(self, x0: FloatArray, tol_abs: float, xtol: float) -> FloatArray | None:
         """A root from x0 (hybr, else Levenberg-Marquardt then hybr), or None."""
-        from scipy import optimize  # heavy; loaded on the first root find only
+        # scipy.optimize costs about 0.5 s to import: loaded on the first root find only, so
+        # that building a controller at a given q* does not pay for it
+        from scipy.optimize import least_squares, root
 
-        x = self._hybr(optimize, x0, xtol)
+        x = self._hybr(root, x0, xtol)
         if x is not None and self.residual(x) <= tol_abs:
             return x
         try:
-            ls = optimize.least_squares(
+            ls = least_squares(
                 self.fun, x0, jac=self.jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
             )
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
         if not np.all(np.isfinite(ls.x)):
             return None
-        x = self._hybr(optimize, np.asarray(ls.x, dtype=float), xtol)
+        x = self._hybr(root, np.asarray(ls.x, dtype=float), xtol)
         if x is not None and self.residual(x) <= tol_abs:
             return x
         x = np.asarray(ls.x, dtype=float)
         return x if self.residual(x) <= tol_abs else None
 
-    def _hybr(self, optimize: object, x0: FloatArray, xtol: float) -> FloatArray | None:
+    def _hybr(self, root: Callable[..., Any], x0: FloatArray, xtol: float) -> FloatArray | None:
         try:
-            sol = optimize.root(  # type: ignore[attr-defined]
-                self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol}
-            )
+            sol = root(self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol})
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
         x = np.asarray(sol.x, dtype=float)
@@ -251,9 +252,9 @@ def _starts(lo: FloatArray, hi: FloatArray, periodic: FloatArray, starts: int, s
 
 
 def _wrap(x: float) -> float:
-    """An angle in (-pi, pi] (up to DEDUP_TOL below -pi + DEDUP_TOL, which goes to +pi)."""
+    """An angle in (-pi, pi]."""
     y = x - _TWO_PI * math.floor((x + math.pi) / _TWO_PI)
-    return y + _TWO_PI if y <= -math.pi + DEDUP_TOL else y
+    return y + _TWO_PI if y <= -math.pi else y
 
 
 def _into_limits(

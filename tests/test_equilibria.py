@@ -162,6 +162,17 @@ def test_types_agree_with_finite_differences_of_the_gradient(name, cad, variant)
         assert e.kind == expected, (name, e.kind, lam)
 
 
+def test_few_starts_per_axis_become_seeded_latin_hypercube_samples():
+    crane = pp.load_model("overhead_crane")
+    a = pp.equilibria(crane, starts=8, seed=3)  # floor(8 ** (1/2)) = 2 < 3 points per axis
+    b = pp.equilibria(crane, starts=8, seed=3)
+    assert a.method == "latin hypercube" and a.starts == 8 and "seed 3" in str(a)
+    assert [e.q_star.tolist() for e in a] == [e.q_star.tolist() for e in b]
+    assert a[0].label == "minimum (hanging)"
+    with pytest.raises(ConfigurationError, match="starts must be a positive integer"):
+        pp.equilibria(crane, starts=0)
+
+
 def test_classify_just_inside_and_outside_the_zero_threshold():
     h = 1e-6
     assert _equilibrium.classify(np.array([1.01 * h, 2.0]), h) == "minimum"

@@ -58,7 +58,7 @@ __all__ = ["Equilibrium", "EquilibriumTable", "equilibria", "nearest_equilibrium
 _KINDS = ("minimum", "maximum", "saddle", "degenerate", "flat")
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, eq=False)
 class Equilibrium(Result):
     """One assignable equilibrium q* = (q_u*, q_a*) (eq. (25) [nabvu1]) and its type.
 
@@ -152,7 +152,7 @@ def _eigen_text(lam: FloatArray) -> str:
     return "[" + ", ".join(f"{x:.4g}" for x in lam) + "]" if lam.size else "none (all flat)"
 
 
-@dataclass(frozen=True, repr=False)
+@dataclass(frozen=True, repr=False, eq=False)
 class EquilibriumTable(Result):
     """The assignable equilibria of a robot (:func:`equilibria`): a sequence of
     :class:`Equilibrium`, by increasing V_u (a pendulum: hanging first, upright last).
