@@ -217,6 +217,16 @@ def test_entries_and_their_printed_q_star_pass_as_q_star(variant):
         assert list(pp.PIDPBC(variant, GAINS, q_star).q_star) == q_star
 
 
+def test_an_entry_goes_wherever_a_q_star_does(wheel):
+    hanging, upright = pp.equilibria(wheel)
+    assert len(upright) == 2 and list(upright) == upright.q_star.tolist() == [0.0, 0.0]
+    assert upright[0] == 0.0 and np.asarray(upright).dtype == np.float64
+    assert pp.LQR(wheel, hanging).q_star.tolist() == hanging.q_star.tolist()
+    ctrl = pp.PIDPBC(wheel, GAINS, upright)
+    traj = pp.simulate(ctrl, [0.01, 0.0], t_final=0.2, setpoints=[(0.1, hanging)])
+    assert traj.q_star[-1].tolist() == hanging.q_star.tolist()
+
+
 def test_upright_printed_with_6_digits_offers_the_upright_and_round_trips(variant):
     with pytest.raises(EquilibriumError, match=r"i\.e\. q\* = \[3\.14159262758979") as exc:
         pp.PIDPBC(variant, GAINS, [3.141593, 0.0])

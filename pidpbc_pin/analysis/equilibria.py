@@ -62,8 +62,9 @@ _KINDS = ("minimum", "maximum", "saddle", "degenerate", "flat")
 class Equilibrium(Result):
     """One assignable equilibrium q* = (q_u*, q_a*) (eq. (25) [nabvu1]) and its type.
 
-    Passes as ``q_star`` wherever one is taken (``np.asarray(e)`` is :attr:`q_star`):
-    ``pp.PIDPBC(robot, gains, pp.equilibria(robot)[1])``.
+    Passes as ``q_star`` wherever one is taken (``np.asarray(e)``, ``list(e)``, ``len(e)``
+    and ``e[i]`` are those of :attr:`q_star`): ``pp.PIDPBC(robot, gains,
+    pp.equilibria(robot)[1])``, ``pp.LQR(robot, e)``, ``setpoints=[(5.0, e)]``.
 
     Attributes:
         q_star: the equilibrium (n,), order :attr:`coordinate_names` [rad or m], read-only.
@@ -108,6 +109,17 @@ class Equilibrium(Result):
 
     def __array__(self, dtype: DTypeLike | None = None, copy: bool | None = None) -> np.ndarray:
         return np.array(self.q_star, dtype=float if dtype is None else dtype)
+
+    # q* as a sequence of n numbers, so that an entry goes wherever a q_star does
+    # (``setpoints=[(t, entry)]``, ``list(entry)``)
+    def __len__(self) -> int:
+        return len(self.q_star)
+
+    def __getitem__(self, i: int) -> float:
+        return float(self.q_star[i])
+
+    def __iter__(self) -> Iterator[float]:
+        return iter(self.q_star.tolist())
 
     # ------------------------------------------------------------------ Result hooks
     def _title(self) -> str:
