@@ -9,8 +9,8 @@ equilibrium an :class:`~pidpbc_pin.EquilibriumError` offers) and
 **Search** (:func:`search`), with q_a fixed at q_a*:
 
 1. *Starts*: a grid of k points per unactuated coordinate over the default domain
-   (:meth:`~pidpbc_pin.Robot.default_domain`; one period :math:`[-\\pi, \\pi)` of a continuous
-   joint), k = floor(``starts`` ** (1/s)), when k >= :data:`GRID_MIN_POINTS`; otherwise
+   (:meth:`~pidpbc_pin.Robot.default_domain`; one period :math:`[-\\pi, \\pi)` of an angle
+   without limits), k = floor(``starts`` ** (1/s)), when k >= :data:`GRID_MIN_POINTS`; otherwise
    ``starts`` seeded Latin-hypercube samples of that box (``numpy.random.default_rng(seed)``).
 2. *Flat directions*: an unactuated coordinate i along which V_u is constant
    (:math:`|\\partial V / \\partial q_i| \\le` the tolerance at every start, e.g. a cart on a
@@ -24,12 +24,13 @@ equilibrium an :class:`~pidpbc_pin.EquilibriumError` offers) and
    again from its result. A root counts when :math:`|\\nabla V_u(q_u)| \\le` ``tol_abs``
    (the absolute tolerance of :class:`~pidpbc_pin.PIDPBC`: ``equilibrium_tol`` times
    :meth:`~pidpbc_pin.Robot.gradient_scale`).
-4. *Within the limits*: a continuous joint's angle is wrapped into :math:`(-\\pi, \\pi]` (the
+4. *Within the limits*: an angle without limits (a continuous joint, or a revolute joint
+   whose URDF limits are not usable) is wrapped into :math:`(-\\pi, \\pi]` (the
    period of :meth:`~pidpbc_pin.Robot.minimal_coordinates`); a revolute joint's root outside its
    limits is moved by multiples of :math:`2\\pi` when that brings it inside (the same pose);
    a root still outside the limits by more than :data:`LIMIT_SLACK` is dropped.
 5. *Deduplication*: two roots are one when every coordinate differs by at most
-   :data:`DEDUP_TOL` [rad or m] (modulo :math:`2\\pi` for a continuous joint); the one with
+   :data:`DEDUP_TOL` [rad or m] (modulo :math:`2\\pi` for an angle without limits); the one with
    the smaller residual is kept. A CAD-rounded upright state at :math:`\\pi - 2.6 \\cdot
    10^{-8}` is :math:`\\pi` away from the hanging one and stays distinct.
 
@@ -78,8 +79,8 @@ __all__ = [
 STARTS = 64
 #: Fewest grid points per coordinate; below it the starts are Latin-hypercube samples.
 GRID_MIN_POINTS = 3
-#: Two roots closer than this in every coordinate [rad or m] (modulo 2 pi on a continuous
-#: joint) are the same equilibrium.
+#: Two roots closer than this in every coordinate [rad or m] (modulo 2 pi on an angle
+#: without limits) are the same equilibrium.
 DEDUP_TOL = 1e-6
 #: A Hessian eigenvalue within this fraction of the largest |Hessian entry| over the starts
 #: counts as zero (degenerate equilibrium).
@@ -257,13 +258,23 @@ def _wrap(x: float) -> float:
     return y + _TWO_PI if y <= -math.pi else y
 
 
+def _periodic(robot: Robot) -> list[bool]:
+    """Per unactuated coordinate: an angle without limits (a continuous joint, or a revolute
+    joint whose URDF limits are not usable), listed over one period."""
+    lo, _ = robot.position_limits()
+    return [
+        kind == "continuous" or (kind == "revolute" and not math.isfinite(lo[i]))
+        for i, kind in enumerate(robot.joint_kinds[: robot.s])
+    ]
+
+
 def _into_limits(
     robot: Robot, q_u: FloatArray, lo: FloatArray, hi: FloatArray
 ) -> FloatArray | None:
     """Step 4 of the module docstring: q_u wrapped into the limits, or None."""
     out = q_u.copy()
-    for i, kind in enumerate(robot.joint_kinds[: robot.s]):
-        if kind == "continuous":
+    for i, (kind, periodic) in enumerate(zip(robot.joint_kinds, _periodic(robot), strict=False)):
+        if periodic:
             out[i] = _wrap(float(out[i]))
             continue
         a, b = lo[i], hi[i]
@@ -279,19 +290,16 @@ def _into_limits(
 
 
 def _within(robot: Robot, q_u: FloatArray) -> bool:
-    """Every coordinate of q_u inside its limits (up to LIMIT_SLACK); continuous: always."""
+    """Every coordinate of q_u inside its limits (up to LIMIT_SLACK)."""
     lo, hi = robot.position_limits()
-    return all(
-        kind == "continuous" or lo[i] - LIMIT_SLACK <= q_u[i] <= hi[i] + LIMIT_SLACK
-        for i, kind in enumerate(robot.joint_kinds[: robot.s])
-    )
+    return all(lo[i] - LIMIT_SLACK <= q_u[i] <= hi[i] + LIMIT_SLACK for i in range(robot.s))
 
 
 def _distance(robot: Robot, a: FloatArray, b: FloatArray) -> float:
-    """Largest coordinate difference, modulo 2 pi on continuous joints."""
+    """Largest coordinate difference, modulo 2 pi on angles without limits."""
     d = np.abs(a - b)
-    for i, kind in enumerate(robot.joint_kinds[: robot.s]):
-        if kind == "continuous":
+    for i, periodic in enumerate(_periodic(robot)):
+        if periodic:
             d[i] = abs(math.remainder(float(a[i] - b[i]), _TWO_PI))
     return float(d.max()) if d.size else 0.0
 
@@ -344,7 +352,7 @@ def search(
     lo_d, hi_d = robot.default_domain()
     lo_l, hi_l = robot.position_limits()
     lo, hi = lo_d[:s], hi_d[:s]
-    periodic = np.array([k == "continuous" for k in robot.joint_kinds[:s]])
+    periodic = np.array(_periodic(robot), dtype=bool)
     lo = np.where(periodic, -math.pi, lo)
     hi = np.where(periodic, math.pi, hi)
     points, method = _starts(lo, hi, periodic, starts, seed)
@@ -427,7 +435,7 @@ def nearest(
 
     Candidates: the root reached by the root find started at the guess (kept when within the
     joint limits, or when the search lists none), and every root of :func:`search`, moved by
-    multiples of 2 pi on continuous joints to lie nearest the guess; a flat coordinate takes
+    multiples of 2 pi on angles without limits to lie nearest the guess; a flat coordinate takes
     the guess's value. The nearest in the Euclidean distance over q_u [rad or m] wins (the
     search's first on a tie).
     """
@@ -442,8 +450,8 @@ def nearest(
     for r in found.roots:
         q_u = np.array(r.q_u, dtype=float)
         q_u[flat] = target[flat]
-        for i, kind in enumerate(robot.joint_kinds[:s]):
-            if kind == "continuous":
+        for i, periodic in enumerate(_periodic(robot)):
+            if periodic:
                 q_u[i] += _TWO_PI * round((target[i] - q_u[i]) / _TWO_PI)
         candidates.append(q_u)
     if free.size:

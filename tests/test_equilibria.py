@@ -132,6 +132,17 @@ def test_bundled_models_list_their_equilibria(name, labels, q_u):
     np.testing.assert_allclose([e.q_u[0] for e in table], q_u, atol=1e-12)
 
 
+def test_a_revolute_joint_without_limits_is_listed_over_one_period():
+    robot = pp.Robot.from_example_robot_data("double_pendulum", actuated=["joint1"])
+    assert robot.joint_kinds[0] == "revolute" and not np.isfinite(robot.position_limits()[0][0])
+    table = pp.equilibria(robot)  # not one copy of each root per 2 pi the starts reach
+    assert [e.label for e in table] == ["minimum (hanging)", "maximum (upright)"], str(table)
+    assert all(-np.pi < e.q_u[0] <= np.pi for e in table)
+    assert pp.nearest_equilibrium(robot, [6.2, 0.0]).q_u[0] == pytest.approx(
+        2 * np.pi + table[1].q_u[0], abs=1e-12
+    )
+
+
 def test_cart_pole_names_the_two_bounds_as_one_pose(cart_pole):
     text = str(pp.equilibria(cart_pole))
     assert "entries 0 and 1 are the same pose (pole 2 pi apart" in text

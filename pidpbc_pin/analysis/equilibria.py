@@ -7,8 +7,9 @@ Prop. 2 of Romero et al. 2018 assigns any :math:`q^\\star = (q_u^\\star, q_a^\\s
     \\nabla V_u(q_u^\\star) = 0 \\qquad \\text{(eq. (25) [nabvu1])},
 
 q_a* being free. :func:`equilibria` lists the roots of eq. (25) within the joint limits
-(one period :math:`(-\\pi, \\pi]` of a continuous joint), each with its type from the Hessian
-:math:`\\nabla^2 V_{uu}(q_u^\\star)` (:meth:`~pidpbc_pin.Robot.potential_hessian`): a
+(one period :math:`(-\\pi, \\pi]` of a continuous joint or of a revolute one without limits),
+each with its type from the Hessian :math:`\\nabla^2 V_{uu}(q_u^\\star)`
+(:meth:`~pidpbc_pin.Robot.potential_hessian`): a
 **minimum** of V_u (all eigenvalues > h: a pendulum *hanging*), a **maximum** (all < -h:
 *upright*), a **saddle** (both signs), or **degenerate** (an eigenvalue within h of 0), h
 being :data:`~pidpbc_pin._equilibrium.HESSIAN_ZERO_RTOL` = 1e-6 times the largest Hessian
@@ -415,7 +416,7 @@ def nearest_equilibrium(
     The guess is a whole q (n,), whose q_a part becomes q_a*, or q_u only (s,), with q_a* = 0.
     The candidates are the root that the root find (``hybr``) reaches from the guess, kept
     when within the joint limits, and every entry of :func:`equilibria` (moved by multiples
-    of 2 pi on continuous joints to lie nearest the guess); the nearest in the Euclidean
+    of 2 pi on angles without limits to lie nearest the guess); the nearest in the Euclidean
     distance over q_u [rad or m] wins. A flat coordinate keeps the guess's value.
 
     >>> import pidpbc_pin as pp
