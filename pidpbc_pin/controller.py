@@ -120,7 +120,8 @@ VD_RTOL = 1e-12
 CLASS_CHECK_SAMPLES = 64
 
 #: ``xtol`` of the root find of grad V_u(q_u) = 0 (``scipy.optimize.root``, hybr) for
-#: ``q_star="nearest"``; the result must still meet :data:`EQUILIBRIUM_TOLERANCE`.
+#: ``q_star="nearest"`` and :func:`~pidpbc_pin.equilibria`; the result must still meet
+#: :data:`EQUILIBRIUM_TOLERANCE`.
 ROOT_XTOL = 1e-15
 
 
@@ -476,7 +477,8 @@ class PIDPBC:
                 raise EquilibriumError(
                     "q_star='nearest': the root find of grad V_u(q_u) = 0 from q_u = "
                     f"{full_precision(start[:s])} did not converge to an assignable "
-                    "equilibrium; give another q_star_guess"
+                    "equilibrium, nor did it from any start of the multi-start search within "
+                    "the joint limits (pp.equilibria lists none); give another q_star_guess"
                 )
             q = np.concatenate([found.q_u, start[s:]])
             note = (
