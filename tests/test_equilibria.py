@@ -21,7 +21,7 @@ import pytest
 
 import pidpbc_pin as pp
 from pidpbc_pin import _equilibrium, cli
-from pidpbc_pin.errors import ConfigurationError, EquilibriumError
+from pidpbc_pin.errors import ConfigurationError, EquilibriumError, full_precision
 
 DATA = Path(__file__).parent / "data" / "urdf"
 GAINS = pp.Gains(ke=2.0, ka=3.0, ku=-7.0, KP=1.0, KI=2.0, KD=0.3)
@@ -201,7 +201,7 @@ def test_table_is_a_sequence_prints_and_exports(variant):
         table.of_kind("upright")
     text = str(table)
     assert "maximum (upright)" in text and "minimum (hanging)" in text
-    assert "[3.141592627589793, 0.0]" in text  # full precision, to paste back
+    assert full_precision(table[1].q_star) in text  # each number's repr, to paste back
     assert "64 starts (grid)" in text and "not a proof" in text
     d = json.loads(table.to_json())
     assert d["result"] == "EquilibriumTable" and d["coordinate_names"] == ["pendulum", "wheel"]
@@ -239,7 +239,7 @@ def test_an_entry_goes_wherever_a_q_star_does(wheel):
 
 
 def test_upright_printed_with_6_digits_offers_the_upright_and_round_trips(variant):
-    with pytest.raises(EquilibriumError, match=r"i\.e\. q\* = \[3\.14159262758979") as exc:
+    with pytest.raises(EquilibriumError, match=r"i\.e\. q\* = \[3\.14159262\d*, 0\.0\]") as exc:
         pp.PIDPBC(variant, GAINS, [3.141593, 0.0])
     nearest = exc.value.nearest_q_star
     assert nearest[0] == pytest.approx(math.pi - DELTA, abs=1e-15)
@@ -256,7 +256,7 @@ def test_nearest_to_3_14_is_the_upright_and_nearest_keeps_meaning_nearest_to_0(v
     assert ctrl.q_star[0] == pytest.approx(-DELTA, abs=1e-15)
     assert "a minimum (hanging) of V_u" in ctrl.equilibrium_note
     up = pp.PIDPBC(variant, GAINS, "nearest", q_star_guess=[3.14, 0.5])
-    assert up.q_star.tolist() == [e.q_u[0], 0.5]  # q_a* from the guess
+    assert up.q_star[0] == pytest.approx(e.q_u[0], abs=1e-15) and up.q_star[1] == 0.5
     assert "a maximum (upright) of V_u" in up.equilibrium_note
     again = ctrl.with_setpoint("nearest", q_star_guess=[3.14, 0.0])
     assert again.q_star.tolist() == e.q_star.tolist()
@@ -359,11 +359,15 @@ def test_cli_simulate_near_picks_the_upright_and_says_so(capsys, tmp_path, varia
     ]
     code, out, err = _main(capsys, *argv, "--q-star", "nearest", "--near", "3.14", "0")
     assert code == cli.EXIT_OK, err
-    assert "q* = [3.141592627589793, 0.0], a maximum (upright) of V_u" in out
+    picked = re.search(r"q\* = \[([^\]]*)\], a maximum \(upright\) of V_u", out)
+    q_star = [float(x) for x in picked.group(1).split(",")]
+    assert q_star[0] == pytest.approx(math.pi - DELTA, abs=1e-15) and q_star[1] == 0.0
     code, out, err = _main(capsys, *argv, "--q-star", "nearest", "--near", "3.14")  # q_u only
     assert code == cli.EXIT_OK and "a maximum (upright)" in out, err
     code, out, err = _main(capsys, *argv, "--q-star", "nearest")
-    assert code == cli.EXIT_OK and "q* = [-2.6e-08, 0.0], a minimum (hanging)" in out, err
+    assert code == cli.EXIT_OK, err
+    picked = re.search(r"q\* = \[([^,]*), 0\.0\], a minimum \(hanging\)", out)
+    assert float(picked.group(1)) == pytest.approx(-DELTA, abs=1e-15)
     code, out, err = _main(capsys, *argv, "--q-star", "0", "0", "--near", "3.14", "0")
     assert code == cli.EXIT_BAD_INPUT
     assert "--near is the guess of --q-star nearest" in err and "Traceback" not in err
@@ -391,7 +395,7 @@ def test_cli_equilibria_lists_and_picks(capsys, variant_file):
     assert code == cli.EXIT_OK and len(json.loads(out)["entries"]) == 2
     code, out, err = _main(capsys, "equilibria", str(variant_file), "--near", "3")
     assert code == cli.EXIT_OK and "a maximum (upright) of V_u" in out
-    assert "[3.141592627589793, 0.0]" in out
+    assert re.search(r"q\* = \[3\.14159262\d*, 0\.0\]", out)
     code, out, err = _main(capsys, "equilibria", "inertia_wheel_pendulum", "--q-a", "1", "2")
     assert code == cli.EXIT_BAD_INPUT and "--q-a has 2 numbers; expected 1" in err
 

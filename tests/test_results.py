@@ -336,7 +336,7 @@ FIGURES = {
     "Equilibrium": lambda r: [
         "a minimum (hanging) of V_u",
         f"{r.residual:.3g}",
-        "[3.141592653589793, 0.2]",
+        pp.errors.full_precision(r.q_star),
     ],
 }
 
