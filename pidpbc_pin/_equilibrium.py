@@ -216,6 +216,7 @@ class _Problem:
             ls = least_squares(
                 self.fun, x0, jac=self.jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
             )
+        # a ValueError also stands for a step to a non-finite q (ConfigurationError)
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
         if not np.all(np.isfinite(ls.x)):
@@ -229,13 +230,16 @@ class _Problem:
     def _hybr(self, root: Callable[..., Any], x0: FloatArray, xtol: float) -> FloatArray | None:
         try:
             sol = root(self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol})
+        # a ValueError also stands for a step to a non-finite q (ConfigurationError)
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
         x = np.asarray(sol.x, dtype=float)
         return x if np.all(np.isfinite(x)) else None
 
 
-def _starts(lo: FloatArray, hi: FloatArray, periodic: FloatArray, starts: int, seed: int):
+def _starts(
+    lo: FloatArray, hi: FloatArray, periodic: np.ndarray, starts: int, seed: int
+) -> tuple[FloatArray, str]:
     """(points (k, s), method) of step 1 of the module docstring."""
     s = lo.size
     k = int(math.floor(starts ** (1.0 / s) + 1e-9)) if s else 0
