@@ -71,6 +71,7 @@ __all__ = [
     "Stationary",
     "classify",
     "nearest",
+    "phrase",
     "search",
 ]
 
@@ -130,6 +131,11 @@ class Stationary:
         """``"maximum (upright)"``: the kind and its word."""
         return f"{self.kind} ({self.word})"
 
+    @property
+    def phrase(self) -> str:
+        """``"a maximum (upright) of V_u"``, for the messages."""
+        return phrase(self.kind, self.word)
+
 
 @dataclass(frozen=True)
 class Search:
@@ -158,6 +164,14 @@ class Search:
     hessian_tolerance: float
     evaluations: int
     failed: int
+
+
+def phrase(kind: str, word: str) -> str:
+    """The type in a sentence: ``"a maximum (upright) of V_u"``, or for a point where V_u is
+    constant in every unactuated coordinate, ``"a point where V_u is flat (constant)"``."""
+    if kind == "flat":
+        return "a point where V_u is flat (constant)"
+    return f"a {kind} ({word}) of V_u"
 
 
 def classify(eigenvalues: FloatArray, h: float) -> str:

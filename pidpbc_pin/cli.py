@@ -252,8 +252,8 @@ def _resolved_q_star(args: argparse.Namespace, robot: Robot) -> np.ndarray:
     picked = nearest_equilibrium(robot, start)
     print(
         f"{robot.name}: q* = nearest assignable equilibrium from the guess "
-        f"{full_precision(start)}: q* = {full_precision(picked.q_star)}, a {picked.label} "
-        f"of V_u (|grad V_u(q_u*)| = {picked.residual:.3g})",
+        f"{full_precision(start)}: q* = {full_precision(picked.q_star)}, {picked.phrase} "
+        f"(|grad V_u(q_u*)| = {picked.residual:.3g})",
         file=sys.stderr if getattr(args, "json", False) else sys.stdout,
     )
     return np.array(picked.q_star)

@@ -483,7 +483,7 @@ class PIDPBC:
             q = np.concatenate([found.q_u, start[s:]])
             note = (
                 f"q* = nearest assignable equilibrium from the guess {full_precision(start)}: "
-                f"q* = {full_precision(q)}, a {found.label} of V_u (|grad V_u(q_u*)| = "
+                f"q* = {full_precision(q)}, {found.phrase} (|grad V_u(q_u*)| = "
                 f"{found.residual:.3g}, tolerance "
                 f"{self.equilibrium_tol * self.robot.gradient_scale():.3g})"
             )

@@ -297,6 +297,9 @@ def test_a_flat_direction_is_reported_not_listed_as_roots(cart_pole):
     assert table.flat == ("cart",) and len(table) == 1, str(table)
     assert table[0].kind == "flat" and table[0].q_u.tolist() == [0.0]
     assert "V_u is constant along cart (flat)" in str(table)
+    assert str(table[0]).startswith(
+        "Equilibrium of robot 'cart_pole': a point where V_u is flat (constant)"
+    )
     assert pp.nearest_equilibrium(cart, [0.4, 1.0]).q_star.tolist() == [0.4, 1.0]
     # one flat and one pendulum coordinate: the crane with a sway and the bridge unactuated
     crane = pp.Robot.from_urdf(pp.load_model("overhead_crane").urdf_xml, ["sway2", "trolley"])

@@ -108,6 +108,11 @@ class Equilibrium(Result):
         """``"maximum (upright)"``: the type and its word."""
         return f"{self.kind} ({self.word})"
 
+    @property
+    def phrase(self) -> str:
+        """``"a maximum (upright) of V_u"``: the type in a sentence."""
+        return _equilibrium.phrase(self.kind, self.word)
+
     def __array__(self, dtype: DTypeLike | None = None, copy: bool | None = None) -> np.ndarray:
         return np.array(self.q_star, dtype=float if dtype is None else dtype)
 
@@ -124,7 +129,7 @@ class Equilibrium(Result):
 
     # ------------------------------------------------------------------ Result hooks
     def _title(self) -> str:
-        return f"Equilibrium of robot {self.robot_name!r}: a {self.label} of V_u"
+        return f"Equilibrium of robot {self.robot_name!r}: {self.phrase}"
 
     def _lines(self) -> list[str]:
         out = [
