@@ -588,10 +588,7 @@ def test_stops_are_reported():
 
 def test_simulate_mujoco_rejects_bad_arguments(cart):
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
-    with pytest.raises(ConfigurationError, match="multiples of its physics step"):
-        simulate_mujoco(c, Q0_CART, t_final=1.0005, control_period=1e-3)
-    with pytest.raises(ConfigurationError, match="multiples of its physics step"):
-        simulate_mujoco(c, Q0_CART, t_final=1.0, t_eval=[0.0, 0.0105, 1.0])
+    # any t_final and t_eval are accepted (tests/test_mujoco_grid.py)
     with pytest.raises(ConfigurationError, match="substeps"):
         simulate_mujoco(c, Q0_CART, t_final=1.0, substeps=0)
     with pytest.raises(ConfigurationError, match="max_step"):

@@ -276,7 +276,14 @@ def simulate(
             (the plant's effort limits): the applied torque is clipped;
             :attr:`Trajectory.torque_saturation` counts the saturated samples (ticks with a
             ``control_period``) and gives the peak ratio |tau|/limit of the command.
-        engine: ``"pinocchio"`` (physics engines register in ``engine.ENGINES``).
+        engine: ``"pinocchio"`` or ``"mujoco"`` (the URDF simulated by MuJoCo, with a
+            ``control_period`` only; physics engines register in ``engine.ENGINES``). Both
+            take any ``t_final`` and ``t_eval``: with ``"mujoco"`` the ticks stay at
+            :math:`kT`, the physics steps of an interval ending off that grid are shortened
+            to land on ``t_final`` (or a set-point time) exactly, and an output time inside
+            a physics step is one RK4 step of the partial length from the step's start
+            (error O(h^4), the run's own; no interpolation), as the Pinocchio engine's
+            samples are (:func:`~pidpbc_pin.simulation.mujoco.run_mujoco`).
         joint_limits: q0 and every set point must lie within the URDF position limits
             (``Robot.position_limits``): ``"refuse"`` (default) raises a ConfigurationError
             naming the coordinate, ``"warn"`` warns (``JointLimitWarning``) and simulates,

@@ -10,6 +10,12 @@ closes the loop with any controller of the engine's protocol
 the Pinocchio engine's own sampled-data controller side: the torque is computed at the
 ticks :math:`t_k = kT`, held over the tick (zero-order hold), while MuJoCo integrates the
 motion with its fixed-step RK4 integrator, ``substeps`` physics steps per tick.
+Any ``t_final``, output times and set-point times are accepted: the ticks stay at
+:math:`kT`, an interval ending off that grid (up to ``t_final`` or a set-point time) is
+integrated in equal shortened steps (``opt.timestep`` set for them) so that the run ends
+on ``t_final`` exactly, and an output time inside a step is the state of one RK4 step of
+the partial length from the step's start (not an interpolation; the error is the run's
+own O(h^4)); see :func:`run_mujoco`.
 
 What the MuJoCo model keeps and drops, so that it is the same mechanism as Pinocchio's
 (eq. (1) [lagr]: :math:`M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\tau`):
@@ -474,7 +480,18 @@ class _MujocoRun:
 
     The controller side (measurement noise, ``sampled_update`` or the held-rate rule, set
     point switches, records) is the Pinocchio engine's own; only the motion between two
-    instants comes from ``mj_step``.
+    instants comes from ``mj_step``. The physics steps are those of the Pinocchio engine's
+    fixed-step integration (:func:`~pidpbc_pin.simulation.sampled.run_sampled`): each
+    interval of length L between consecutive instants among the ticks :math:`t_k = kT`,
+    the set-point times and ``t_final`` is cut into :math:`N = \\lceil L / h \\rceil`
+    equal steps of :math:`L / N`. On a whole tick these are ``substeps`` steps of h; only
+    an interval that ends off the tick grid (the last one before a ``t_final`` or a
+    set-point time that is not a multiple of T) has shortened steps, for which
+    ``opt.timestep`` is set and then restored. The ticks stay at :math:`kT` whatever
+    ``t_final`` is: the law's period T is not changed, the torque of the last tick is held
+    to ``t_final``. An output time inside a step is read from one MuJoCo step of the
+    partial length from the step's start, on a scratch copy of ``mjData`` (the run itself
+    does not depend on its output times).
     """
 
     def __init__(
@@ -483,22 +500,13 @@ class _MujocoRun:
         self.loop, self.plant, self.report = loop, plant, report
         self.ticker = _Ticker(loop)
         self.h = plant.timestep
-        self.i = 0  # physics steps taken
+        self.i = 0  # MuJoCo steps taken (those of the run and the partial ones of samples)
         self.qdd: list[FloatArray] = []
         p = loop.plant  # the engine's Plant: saturation and disturbance
         self.d_fun = p.disturbance_function
         self.d_const = p.disturbance_constant
         self.applied = np.zeros(loop.m)
-
-    def index(self, t: float) -> int:
-        k = round(t / self.h)
-        if abs(k * self.h - t) > 1e-6 * self.h:
-            raise ConfigurationError(
-                f"engine='mujoco' can stop only at multiples of its physics step h = "
-                f"{self.h!r} s (control_period / substeps); t = {t!r} s is not one: choose "
-                "output times, set-point times and t_final on that grid"
-            )
-        return int(k)
+        self.scratch = plant.mj.MjData(plant.model)  # a sample's partial step runs on it
 
     def apply(self) -> None:
         """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
@@ -507,26 +515,71 @@ class _MujocoRun:
         self.applied = tau if self.d_const is None else tau + self.d_const
         plant.data.qfrc_applied[plant.actuated_dof] = self.applied
 
-    def advance(self, t: float, x: FloatArray) -> None:
-        """Step MuJoCo to time t, read the state into x, stop the run if it must."""
-        k = self.index(t) - self.i
+    def steps(self, d: mujoco.MjData, ta: float, length: float, count: int = 1) -> None:
+        """``count`` MuJoCo steps of ``length`` [s] on ``d`` from time ``ta`` [s]; a
+        time-varying disturbance is held over each step at its midpoint value."""
         plant = self.plant
-        mj, m, d = plant.mj, plant.model, plant.data
-        if k > 0:
+        mj, m = plant.mj, plant.model
+        if length != self.h:
+            m.opt.timestep = length
+        try:
             if self.d_fun is None:
-                mj.mj_step(m, d, k)
-            else:  # d(t) held over each physics step at its midpoint value
-                for j in range(k):
-                    extra = np.asarray(self.d_fun((self.i + j + 0.5) * self.h), dtype=float)
+                mj.mj_step(m, d, count)
+            else:
+                for j in range(count):
+                    extra = np.asarray(self.d_fun(ta + (j + 0.5) * length), dtype=float)
                     d.qfrc_applied[plant.actuated_dof] = self.applied + extra
                     mj.mj_step(m, d)
-            self.i += k
-        n = self.loop.n
+        finally:
+            m.opt.timestep = self.h
+        self.i += count
+
+    def read(self, d: mujoco.MjData, x: FloatArray) -> None:
+        """The MuJoCo state of ``d`` into x[:2n] (paper's order)."""
+        plant, n = self.plant, self.loop.n
         x[:n] = d.qpos[plant.qpos_index]
         x[n : 2 * n] = d.qvel[plant.dof_index]
-        self.check(t, x)
+
+    def integrate(self, t0: float, x: FloatArray, t1: float, t_out: FloatArray) -> None:
+        """From t0 to t1 [s] (consecutive instants), recording the samples ``t_out`` in
+        (t0, t1); x is the loop's state, read and checked at t1."""
+        n_steps = max(1, math.ceil((t1 - t0) / self.h - 1e-9))
+        length = (t1 - t0) / n_steps
+        if abs(length - self.h) <= 1e-9 * self.h:
+            length = self.h  # a whole tick: MuJoCo's own step (no rounding of timestep)
+        d = self.plant.data
+        if t_out.size == 0:
+            self.steps(d, t0, length, n_steps)
+        else:
+            k = 0
+            for j in range(n_steps):
+                ta = t0 + j * length
+                tb = t1 if j == n_steps - 1 else t0 + (j + 1) * length
+                while k < t_out.size and t_out[k] < tb:
+                    self.sample(d, ta, float(t_out[k]), x)
+                    k += 1
+                self.steps(d, ta, length)
+                if k < t_out.size and t_out[k] == tb:
+                    self.read(d, x)
+                    self.check(tb, x)
+                    self.record(tb, x, d)
+                    k += 1
+        self.read(d, x)
+        self.check(t1, x)
         if self.report is not None:
-            self.report(t)
+            self.report(t1)
+
+    def sample(self, d: mujoco.MjData, ta: float, ts: float, x: FloatArray) -> None:
+        """Record the state at ts [s] inside the step of ``d`` that starts at ta: one MuJoCo
+        step of the partial length ts - ta from the step's start, on the scratch copy."""
+        plant, s = self.plant, self.scratch
+        plant.mj.mj_copyData(s, plant.model, d)
+        if ts > ta:
+            self.steps(s, ta, ts - ta)
+        xs = x.copy()
+        self.read(s, xs)
+        self.check(ts, xs)
+        self.record(ts, xs, s)
 
     def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
@@ -540,11 +593,14 @@ class _MujocoRun:
             if float(np.max(np.abs(xs))) >= bound:
                 raise _Stopped(Stop("diverged", t, x.copy(), ""))
 
-    def record(self, t: float, x: FloatArray) -> None:
+    def record(self, t: float, x: FloatArray, d: mujoco.MjData | None = None) -> None:
+        """Keep the sample (t, x), with MuJoCo's qacc of ``d`` (default the run's data)
+        under the force applied in its step."""
         plant = self.plant
-        plant.mj.mj_forward(plant.model, plant.data)  # qacc under the applied force
+        d = plant.data if d is None else d
+        plant.mj.mj_forward(plant.model, d)  # qacc under the applied force
         self.loop.record(t, x)
-        self.qdd.append(plant.data.qacc[plant.dof_index].copy())
+        self.qdd.append(d.qacc[plant.dof_index].copy())
 
     def tick(self, t: float, x: FloatArray) -> None:
         try:
@@ -554,28 +610,35 @@ class _MujocoRun:
         self.apply()
 
     def run(self) -> Stop | None:
-        """Run every segment; returns the engine's ``Stop`` or None."""
+        """Run every segment, as :func:`~pidpbc_pin.simulation.sampled.run_sampled` does;
+        returns the engine's ``Stop`` or None."""
         loop = self.loop
         o = loop.opts
         grid = o.grid
         grid_set = set(grid.tolist())
         x = loop.initial_state()
         try:
-            self.index(o.t_final)
             for seg in range(len(o.controllers)):
                 ta, tb = o.bounds[seg], o.bounds[seg + 1]
                 if seg > 0:
                     loop.switch(seg, x)
+                inner = grid[(grid > ta) & (grid < tb)]
                 ticks = _ticks(ta, tb, o.period, grid)
                 tick_set = set(ticks)
-                inner = grid[(grid > ta) & (grid < tb)].tolist()
-                for te in sorted(set([ta] + ticks + inner)):
-                    self.advance(te, x)
+                edges = sorted(set([ta] + ticks))
+                ends = [*edges[1:], tb]
+                k_ends = np.searchsorted(inner, ends, side="left").tolist()
+                k0 = 0
+                for j, te in enumerate(edges):
                     if te in tick_set:
                         self.tick(te, x)
-                    if te == ta or te in grid_set:
+                    if j == 0 or te in grid_set:
                         self.record(te, x)
-                self.advance(tb, x)
+                    k1 = k_ends[j]
+                    while k0 < k1 and inner[k0] <= te:
+                        k0 += 1
+                    self.integrate(te, x, ends[j], inner[k0:k1])
+                    k0 = k1
                 self.record(tb, x)
         except _Stopped as stopped:
             return stopped.stop
@@ -589,18 +652,36 @@ def run_mujoco(o: Options) -> Trajectory:
     The controller runs as in the Pinocchio engine's sampled-data mode (same ticks, same
     state update, measurement noise, set-point switches, saturation and records); between
     instants MuJoCo integrates the plant's URDF with RK4 at the physics step
-    :math:`h = T / \\lceil T / \\mathrm{max\\_step} \\rceil` (h = T by default). Every
-    output time, set-point time and ``t_final`` must be a multiple of h. A time-varying
-    disturbance is held over each physics step at its value at the step's midpoint (an
-    O(h^2) error: MuJoCo's applied force is constant within a step). The URDF's damping
-    follows ``damping``; its dry friction is left out (the Pinocchio engine has none).
-    ``qdd`` is MuJoCo's acceleration; ``method``, ``rtol``, ``atol``, ``max_steps`` do not
-    apply. Divergence and NaN are detected at the output times and ticks, the controller's
-    stop margin at the ticks (as the Pinocchio engine's sampled-data mode does).
+    :math:`h = T / \\lceil T / \\mathrm{max\\_step} \\rceil` (h = T by default).
+
+    **Any time grid.** ``t_final``, the output times (``t_eval`` or ``n_out``) and the
+    set-point times need not be multiples of h or T:
+
+    - the ticks stay at :math:`t_k = kT` (the law's period is never changed); an interval
+      of length L between consecutive instants (ticks, set-point times, ``t_final``) is
+      integrated in :math:`\\lceil L/h \\rceil` equal steps (``opt.timestep`` set for
+      the shortened steps of an interval ending off the tick grid, then restored), so
+      the run ends at ``t_final`` exactly, with the last tick's torque held to it. These
+      are the Pinocchio engine's own fixed steps (the same partition when its step
+      ``min(T, max_step, 1 ms)`` equals h);
+    - an output time :math:`t_s` inside a step :math:`[t_j, t_j + h_j]` is not
+      interpolated: it is the state of one RK4 step of the partial length
+      :math:`t_s - t_j` from the step's start (on a copy of ``mjData``, so the run does
+      not depend on its output times), as the Pinocchio engine's samples are. Its error
+      is that of the run, :math:`O(h^4)` (the global RK4 error at :math:`t_j` plus a
+      local :math:`O(h^5)`), not an interpolation error; it costs one RK4 step a sample.
+
+    A time-varying disturbance is held over each physics step at its value at the step's
+    midpoint (an O(h^2) error: MuJoCo's applied force is constant within a step). The
+    URDF's damping follows ``damping``; its dry friction is left out (the Pinocchio engine
+    has none). ``qdd`` is MuJoCo's acceleration; ``method``, ``rtol``, ``atol``,
+    ``max_steps`` do not apply. Divergence and NaN are detected at the output times and at
+    the ends of tick intervals, the controller's stop margin at the ticks (as the
+    Pinocchio engine's sampled-data mode does).
 
     Raises:
-        ConfigurationError: no ``control_period`` (MuJoCo steps a sampled-data loop),
-            ``record_dissipation``, or instants off the physics-step grid.
+        ConfigurationError: no ``control_period`` (MuJoCo steps a sampled-data loop) or
+            ``record_dissipation``.
     """
     from .engine import _check_initial_law, _message, _progress
 
@@ -686,7 +767,8 @@ def simulate_mujoco(
         ctrl: a controller of the engine's protocol (a :class:`~pidpbc_pin.PIDPBC`, ...).
         q0, v0: initial state (n,) [m]/[rad], [m/s]/[rad/s], order
             ``ctrl.robot.coordinate_names``; v0 = 0 by default.
-        t_final: final time [s], a multiple of the physics step.
+        t_final: final time [s], any value (the last steps shortened to end on it; see
+            :func:`run_mujoco`).
         setpoints: set-point changes ``[(t, q_star), ...]`` as in ``simulate``.
         control_period: T [s].
         substeps: physics steps per control period (an integer >= 1).
