@@ -83,6 +83,7 @@ __all__ = [
     "A5_MARGIN",
     "CLASS_CHECK_SAMPLES",
     "EQUILIBRIUM_TOLERANCE",
+    "GAIN_BOUND",
     "GAIN_SYMMETRY_RTOL",
     "GainReport",
     "Gains",
@@ -103,6 +104,16 @@ SINGULAR_GAIN_TOLERANCE = 1e-12
 #: Relative tolerance of the symmetry of a gain matrix and of the semi-definiteness of K_D
 #: (relative to its largest entry or eigenvalue, at least 1).
 GAIN_SYMMETRY_RTOL = 1e-12
+
+#: Largest magnitude of a gain (an entry of K_P, K_I, K_D, or k_e, k_a, k_u), and of the
+#: inverse of k_e, k_a, k_u and of the smallest eigenvalue of K_P and K_I. The law and its
+#: Lyapunov terms multiply up to three gains (e.g. :math:`(k_a - k_u)^2 K_D` in K(q_u), eq.
+#: (15) [bark0]; :math:`y_d^\top K_D y_d` in H_d) with squares of states up to
+#: ``max_state_norm`` (1e4), and divide by k_e and K_I: within 1e50 these stay below
+#: 1e160, far from float64's 1.8e308 even through a matrix factorisation, while
+#: K_P = 1e300 overflows at once (its square is inf) after minutes of a run that cannot
+#: progress.
+GAIN_BOUND = 1e50
 
 #: A5 in :meth:`PIDPBC.check_gains`: min |det K(q_u)| / |k_e|^m over the samples must exceed
 #: this margin.
@@ -145,6 +156,12 @@ def _gain_array(name: str, value: object) -> FloatArray:
         )
     if not np.all(np.isfinite(arr)):
         raise GainError(f"gain {name} has non-finite entries: {value!r}")
+    big = float(np.abs(arr).max()) if arr.size else 0.0
+    if big > GAIN_BOUND:
+        raise GainError(
+            f"gain {name} has an entry of magnitude {big:.3g}, above the bound "
+            f"{GAIN_BOUND:g} (GAIN_BOUND): products of gains in the law would overflow float64"
+        )
     return arr
 
 
@@ -165,6 +182,12 @@ def _scalar_gain(name: str, val: object) -> float:
     fval = validation.real(f"gain {name}", val, "a real number (int or float)", GainError)
     if not np.isfinite(fval) or fval == 0.0:
         raise GainError(f"gain {name} must be finite and nonzero, got {val!r}")
+    if not 1.0 / GAIN_BOUND <= abs(fval) <= GAIN_BOUND:
+        raise GainError(
+            f"gain {name} = {fval:.3g} is outside {1.0 / GAIN_BOUND:g} <= |{name}| <= "
+            f"{GAIN_BOUND:g} (GAIN_BOUND): the law multiplies and divides by it, and would "
+            "overflow float64"
+        )
     return fval
 
 
@@ -180,7 +203,10 @@ class Gains:
         KI: integral gain, scalar or (m, m), symmetric positive definite.
         KD: derivative gain, scalar or (m, m), symmetric positive semi-definite.
 
-    Scalars for KP, KI, KD mean that multiple of the identity.
+    Scalars for KP, KI, KD mean that multiple of the identity. Every gain is bounded by
+    :data:`GAIN_BOUND` (1e50) in magnitude, and ke, ka, ku and the smallest eigenvalue of
+    KP, KI are at least its inverse: beyond, the law's arithmetic overflows float64
+    (GainError naming the gain and the bound).
     """
 
     ke: float
@@ -214,6 +240,11 @@ class Gains:
             if strict and w[0] <= 0.0:
                 raise GainError(
                     f"gain {name} must be positive definite (smallest eigenvalue {w[0]:.3g})"
+                )
+            if strict and w[0] < 1.0 / GAIN_BOUND:
+                raise GainError(
+                    f"gain {name} has smallest eigenvalue {w[0]:.3g}, below "
+                    f"{1.0 / GAIN_BOUND:g} (1 / GAIN_BOUND): its inverse would overflow float64"
                 )
             if not strict and w[0] < -GAIN_SYMMETRY_RTOL * scale:
                 raise GainError(

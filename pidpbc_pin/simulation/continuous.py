@@ -35,12 +35,48 @@ if TYPE_CHECKING:
         max_step: float
         max_steps: int | None
         budget: list[float]  # the steps left, shared by the segments of a run
+        t_final: float  # the run's end [s] (the pace check projects the steps to it)
 
 
 __all__ = ["integrate", "run_continuous", "solver_class"]
 
 _EVENT_STATUS = ("singular_gain", "diverged")
 _EPS = np.finfo(float).eps
+
+#: Steps between two checks of the pace (see :func:`pace_stop`).
+PACE_STEPS = 1000
+#: A run stops at a pace check when reaching t_final at the pace of the last
+#: :data:`PACE_STEPS` steps needs more than this many times the steps left in the budget.
+PACE_FACTOR = 100.0
+
+
+def pace_stop(
+    t_then: float, t_now: float, steps: int, t_final: float, left: float, max_steps: object
+) -> str | None:
+    """The message of a run that cannot meet its step budget, or None.
+
+    ``steps`` accepted steps took the run from ``t_then`` to ``t_now`` [s]; at that mean
+    step :math:`\\bar h = (t_{now} - t_{then}) / steps` the rest of the run needs
+    :math:`(t_{final} - t_{now}) / \\bar h` steps. When that exceeds :data:`PACE_FACTOR`
+    times the steps ``left`` of the budget, the budget would be exhausted long before
+    ``t_final`` unless the step grew a hundredfold: the run stops now (status
+    ``"integration_failed"``) instead of spending the whole budget (10**6 steps, minutes)
+    to say the same. A stiff closed loop (huge gains: steps of 1e-100 s) or a runaway whose
+    steps shrink as it grows is caught after :data:`PACE_STEPS` steps; a fast transient
+    would have to keep its steps that small for :data:`PACE_STEPS` steps in a row.
+    ``max_steps=None`` (no budget) disables the check.
+    """
+    mean = (t_now - t_then) / steps
+    needed = math.inf if not mean > 0 else (t_final - t_now) / mean
+    if needed <= PACE_FACTOR * left:
+        return None
+    return (
+        f"the step budget max_steps = {max_steps} cannot be met: the last {steps} steps "
+        f"advanced {t_now - t_then:.3g} s (mean step {mean:.3g} s), so reaching t_final = "
+        f"{t_final:.6g} s needs about {needed:.3g} more steps, over {PACE_FACTOR:g} times the "
+        f"{left:.0f} left (a stiff closed loop, e.g. huge gains, or a runaway; "
+        "max_steps=None lifts the budget)"
+    )
 
 
 #: Whether ``method="DOP853"`` runs :class:`~pidpbc_pin.simulation.dop853.LeanDOP853`
@@ -182,7 +218,17 @@ def _advance(
     times = t_out.tolist()
     t_next = times[0] if n_out else math.inf  # the next sample time
     budget = opts["budget"]
+    t_pace, pace = t0, PACE_STEPS  # the time of the last pace check, steps until the next
     while True:
+        pace -= 1
+        if pace == 0 and math.isfinite(budget[0]):
+            detail = pace_stop(
+                t_pace, solver.t, PACE_STEPS, opts["t_final"], budget[0], opts["max_steps"]
+            )
+            if detail is not None:
+                y = solver.y.copy()
+                return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
+            t_pace, pace = solver.t, PACE_STEPS
         if budget[0] <= 0:
             y = solver.y.copy()
             detail = (
@@ -230,6 +276,7 @@ def solver_options(loop: ClosedLoop) -> SolverOptions:
         "max_step": o.max_step,
         "max_steps": o.max_steps,
         "budget": [np.inf if o.max_steps is None else o.max_steps],
+        "t_final": o.t_final,
     }
 
 

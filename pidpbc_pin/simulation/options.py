@@ -5,7 +5,14 @@ and what is accepted. Limits that keep a run from hanging on a typo:
 
 - at most :data:`MAX_SAMPLES` (10**7) output samples (``n_out`` or ``len(t_eval)``);
 - ``control_period`` and ``max_step`` at least :data:`MIN_PERIOD` (1e-6 s), and at most
-  :data:`MAX_TICKS` (10**8) of them in ``t_final``.
+  :data:`MAX_TICKS` (10**8) of them in ``t_final``;
+- ``t_final`` at most :data:`MAX_T_FINAL` (1e9 s, 32 years): there the spacing of float64
+  times is 1.2e-7 s, still below :data:`MIN_PERIOD`, so every step the options allow
+  advances the time (at 1e300 s no step below 1e284 s would);
+- with a ``control_period`` on the Pinocchio engine, the fixed RK4 steps of the run
+  (:math:`\\lceil T/h \\rceil` a tick, :math:`h = \\min(T, \\mathrm{max\\_step},`
+  :data:`MAX_FIXED_STEP`)) are known before it starts: more than ``max_steps`` of them is
+  refused up front instead of stopping when the budget runs out.
 """
 
 from __future__ import annotations
@@ -27,7 +34,16 @@ if TYPE_CHECKING:
     from ..robot import Robot
     from .protocol import Controller, SupportsForms, SupportsSetpoints
 
-__all__ = ["MAX_SAMPLES", "MAX_TICKS", "METHODS", "MIN_PERIOD", "Options", "make_options"]
+__all__ = [
+    "MAX_FIXED_STEP",
+    "MAX_SAMPLES",
+    "MAX_TICKS",
+    "MAX_T_FINAL",
+    "METHODS",
+    "MIN_PERIOD",
+    "Options",
+    "make_options",
+]
 
 #: Largest number of recorded samples.
 MAX_SAMPLES = 10**7
@@ -35,6 +51,10 @@ MAX_SAMPLES = 10**7
 MIN_PERIOD = 1e-6
 #: Largest number of control periods (or max_step intervals) in t_final.
 MAX_TICKS = 10**8
+#: Largest t_final [s]: the float64 spacing there (1.2e-7 s) stays below MIN_PERIOD.
+MAX_T_FINAL = 1e9
+#: Largest step [s] of the fixed-step integration between ticks (sampled data).
+MAX_FIXED_STEP = 1e-3
 #: The scipy integrators ``method`` accepts.
 METHODS = ("DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
 #: The physics engines ``engine`` accepts (others register in ``engine.ENGINES``).
@@ -174,6 +194,12 @@ def _time_options(
     tf = number("t_final", t_final, "[s]")
     if not (math.isfinite(tf) and tf > 0):
         raise ConfigurationError(f"t_final must be finite and > 0 [s], got {t_final!r}")
+    if tf > MAX_T_FINAL:
+        raise ConfigurationError(
+            f"t_final = {tf:g} s is above the largest horizon {MAX_T_FINAL:g} s: beyond it "
+            f"float64 times are spaced more than {MIN_PERIOD:g} s apart, the smallest step "
+            "allowed, so the integration could not advance"
+        )
     period = 0.0
     if control_period is not None:
         period = number("control_period", control_period, "[s]")
@@ -195,6 +221,34 @@ def _time_options(
             f"most {MAX_TICKS:.0e} steps in t_final = {tf:g} s"
         )
     return tf, period, step
+
+
+def fixed_steps(t_final: float, period: float, max_step: float) -> int:
+    """The fixed RK4 steps of a sampled-data run on the Pinocchio engine (no set points):
+    :math:`\\lceil T/h \\rceil` per whole tick and :math:`\\lceil L/h \\rceil` for the
+    last interval of length L, :math:`h = \\min(T, \\mathrm{max\\_step},`
+    :data:`MAX_FIXED_STEP`); each set-point change adds at most one."""
+    h = min(period, max_step, MAX_FIXED_STEP)
+    whole = math.floor(t_final / period * (1 + 1e-12))
+    rest = max(t_final - whole * period, 0.0)
+    per_tick = max(1, math.ceil(period / h - 1e-9))
+    return whole * per_tick + (math.ceil(rest / h - 1e-9) if rest > 1e-9 * period else 0)
+
+
+def _check_fixed_steps(tf: float, period: float, step: float, max_steps: int | None) -> None:
+    """Refuse up front a sampled-data run whose fixed steps exceed ``max_steps`` (counted
+    without the set points, so a run that fits is never refused)."""
+    if period <= 0 or max_steps is None:
+        return
+    needed = fixed_steps(tf, period, step)
+    if needed > max_steps:
+        h = min(period, step, MAX_FIXED_STEP)
+        raise ConfigurationError(
+            f"the sampled-data run needs {needed} fixed RK4 steps of h = {h:g} s to reach "
+            f"t_final = {tf:g} s (control_period = {period:g} s), above the step budget "
+            f"max_steps = {max_steps}: pass a larger max_steps (or None), a shorter t_final "
+            "or a larger max_step"
+        )
 
 
 def _grid(t_eval: object, n_out: object, t_final: float) -> FloatArray:
@@ -496,6 +550,8 @@ def make_options(
             f"engine must be one of {', '.join(map(repr, ENGINE_NAMES))}, got {engine!r}"
         )
     schedule = _schedule(ctrl, setpoints, tf)
+    if engine == "pinocchio":  # MuJoCo's steps are not counted against max_steps
+        _check_fixed_steps(tf, period, step, scalars["max_steps"])
     _check_joint_limits(robot, q0, ctrl.q_star, schedule, kw.get("joint_limits", "refuse"))
     grid = _grid(kw["t_eval"], kw["n_out"], tf)
     xi0 = _initial_state(ctrl, q0, v0, kw["xi0"], kw["z1_0"], kw["z2_0"])

@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from ..errors import GainError, PidPbcError
 from .closed_loop import ClosedLoop, NonFinite, Stop, finite
-from .options import fmt
+from .options import MAX_FIXED_STEP, fmt
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -30,8 +30,9 @@ if TYPE_CHECKING:
 
 __all__ = ["MAX_FIXED_STEP", "run_sampled"]
 
-#: Largest step [s] of the fixed-step integration between ticks.
-MAX_FIXED_STEP = 1e-3
+#: ``rtol`` of Brent's method locating the divergence bound in a step: scipy's smallest,
+#: 4 eps (8.9e-16; a smaller one raises ValueError at the moment a run diverges).
+_RTOL = 4 * np.finfo(float).eps
 
 
 def _ticks(ta: float, tb: float, T: float, grid: FloatArray) -> list[float]:
@@ -262,7 +263,7 @@ class _FixedStep:
                 def g(tt: float, ev: Callable[[float, FloatArray], float] = ev) -> float:
                     return ev(tt, self.step(ta, xa, tt - ta))
 
-                root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=4e-16))
+                root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=_RTOL))
                 if stop is None or root < stop.t:
                     stop = Stop("diverged", root, self.step(ta, xa, root - ta), "")
         return stop
