@@ -4,8 +4,8 @@ The rule (``pidpbc_pin.simulation.mujoco.run_mujoco``): the ticks stay at k T; a
 between consecutive instants (ticks, set-point times, t_final) is integrated in
 ceil(L / h) equal MuJoCo steps (shortened ones where it ends off the grid), so the run ends
 on t_final exactly; an output time inside a step is one RK4 step of the partial length from
-the step's start, on a copy of mjData. These are the Pinocchio engine's own fixed steps and
-samples, so at the same h the two engines agree to round-off of their dynamics codes
+the step's start, which is then put back. These are the Pinocchio engine's own fixed steps
+and samples, so at the same h the two engines agree to round-off of their dynamics codes
 (TOL_SAME_RK4, as in tests/test_mujoco.py); against a finer run, the samples off the step
 grid have the run's own O(h^4) error, no interpolation error on top.
 
@@ -117,8 +117,8 @@ def test_samples_off_the_step_grid_have_the_runs_own_fourth_order_error(ctrl):
 
 
 def test_the_run_does_not_depend_on_its_output_times(ctrl):
-    """A sample's partial step runs on a copy of mjData: the state at t_final is the same,
-    bit for bit, with 2 output times or with 301 off the grid."""
+    """After a sample's partial step the step's start is put back: the state at t_final is
+    the same, bit for bit, with 2 output times or with 301 off the grid."""
     kw = {"t_final": T_FINAL, "control_period": 1e-3}
     few = pp.simulate(ctrl, Q0, engine="mujoco", n_out=2, **kw)
     many = pp.simulate(ctrl, Q0, engine="mujoco", n_out=301, **kw)

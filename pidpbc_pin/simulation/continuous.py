@@ -38,7 +38,7 @@ if TYPE_CHECKING:
         t_final: float  # the run's end [s] (the pace check projects the steps to it)
 
 
-__all__ = ["integrate", "run_continuous", "solver_class"]
+__all__ = ["PACE_FACTOR", "PACE_STEPS", "integrate", "pace_stop", "run_continuous", "solver_class"]
 
 _EVENT_STATUS = ("singular_gain", "diverged")
 _EPS = np.finfo(float).eps

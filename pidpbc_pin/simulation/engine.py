@@ -207,7 +207,14 @@ def simulate(
       ``max_state_norm``;
     - ``"nan"``: the controller or the dynamics returned NaN or inf;
     - ``"integration_failed"``: the scipy integrator could not continue (step size too
-      small), or the step budget ``max_steps`` is exhausted.
+      small), or the step budget ``max_steps`` is exhausted, or cannot be met: every
+      :data:`~pidpbc_pin.simulation.continuous.PACE_STEPS` (1000) steps the continuous
+      run projects the steps it still needs at the mean step of the last 1000; more than
+      :data:`~pidpbc_pin.simulation.continuous.PACE_FACTOR` (100) times the steps left
+      stops it at once, with the budget and the projection in the message (a stiff loop
+      of huge gains, steps of 1e-41 s, says so after 1000 steps instead of spending its
+      10**6). A sampled-data run's fixed steps are counted before it starts: more than
+      ``max_steps`` is a ConfigurationError.
 
     **Recorded signals.** The states (t, q, v, xi) are recorded during the run; tau, qdd and
     the controller's diagnostics (PID-PBC: u, z1, z2, y_d, K, det_K, H_d, U) are evaluated on
@@ -228,7 +235,9 @@ def simulate(
         ctrl: a controller of the protocol (its set point is the initial one).
         q0: initial configuration (n,) [m]/[rad], order ``robot.coordinate_names``.
         v0: initial velocity (n,) [m/s]/[rad/s]; default zero.
-        t_final: final time [s], > 0.
+        t_final: final time [s], in (0, 1e9]
+            (:data:`~pidpbc_pin.simulation.options.MAX_T_FINAL`: beyond it float64 times
+            are spaced more than the smallest step allowed, 1e-6 s).
         setpoints: set-point changes ``[(t_1, q_star_1), (t_2, q_star_2), ...]`` with
             ``0 < t_1 < t_2 < ... < t_final`` [s]; each ``q_star`` is a full configuration
             (n,) or the actuated part (m,) only (the unactuated part is kept). Each must be
@@ -257,9 +266,12 @@ def simulate(
             [m/s], [rad/s] that stops the run as diverged. The default 1e4 is beyond the
             motion of a regulated robot (a reaction wheel may legitimately spin at 1e3
             rad/s); a lower bound stops a runaway sooner, before it makes the integrator
-            crawl.
-        max_steps: budget of integrator steps for the whole run (``None``: unlimited);
-            exhausting it stops the run as ``"integration_failed"``.
+            crawl; ``inf`` removes the bound (a runaway then ends as ``"nan"`` or by the
+            step budget and its pace check).
+        max_steps: budget of integrator steps for the whole run (``None``: unlimited, and
+            no pace check); exhausting it, or a pace that cannot meet it, stops the run as
+            ``"integration_failed"`` (see Stops); a sampled-data run that needs more fixed
+            steps is refused up front (not counted with ``engine="mujoco"``).
         record_dissipation: also integrate :math:`\\int_0^t |y_d|^2_{K_P}\\,ds` as an extra
             state (:attr:`Trajectory.dissipation`), for checking eq. (29) [dotu] in integrated form.
         progress: ``progress(t, t_final)`` called after integrator steps, at most every 1 %
@@ -300,7 +312,8 @@ def simulate(
         ConfigurationError: an object that is not a controller (naming the missing member),
             wrong shapes, NaN or inf in q0, v0, z1_0, z2_0, t_eval, bad t_final,
             tolerances, period, method or form, set-point times not increasing within
-            (0, t_final), a plant with other joints, bad plant options.
+            (0, t_final), a plant with other joints, bad plant options, t_final above
+            1e9 s, a sampled-data run needing more fixed steps than ``max_steps``.
         SimulationError: a set point that is not assignable, or a control law already
             singular at the initial state.
     """

@@ -490,8 +490,8 @@ class _MujocoRun:
     ``opt.timestep`` is set and then restored. The ticks stay at :math:`kT` whatever
     ``t_final`` is: the law's period T is not changed, the torque of the last tick is held
     to ``t_final``. An output time inside a step is read from one MuJoCo step of the
-    partial length from the step's start, on a scratch copy of ``mjData`` (the run itself
-    does not depend on its output times).
+    partial length from the step's start, after which the step's start is put back (the
+    run itself does not depend on its output times).
     """
 
     def __init__(
@@ -506,7 +506,6 @@ class _MujocoRun:
         self.d_fun = p.disturbance_function
         self.d_const = p.disturbance_constant
         self.applied = np.zeros(loop.m)
-        self.scratch = plant.mj.MjData(plant.model)  # a sample's partial step runs on it
 
     def apply(self) -> None:
         """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
@@ -548,22 +547,28 @@ class _MujocoRun:
         if abs(length - self.h) <= 1e-9 * self.h:
             length = self.h  # a whole tick: MuJoCo's own step (no rounding of timestep)
         d = self.plant.data
-        if t_out.size == 0:
-            self.steps(d, t0, length, n_steps)
-        else:
-            k = 0
-            for j in range(n_steps):
-                ta = t0 + j * length
-                tb = t1 if j == n_steps - 1 else t0 + (j + 1) * length
-                while k < t_out.size and t_out[k] < tb:
-                    self.sample(d, ta, float(t_out[k]), x)
-                    k += 1
-                self.steps(d, ta, length)
-                if k < t_out.size and t_out[k] == tb:
-                    self.read(d, x)
-                    self.check(tb, x)
-                    self.record(tb, x, d)
-                    k += 1
+        j = 0  # steps taken in this interval
+        for ts in t_out.tolist():
+            # the step [t0 + i L, t0 + (i + 1) L) holding ts, by the same arithmetic as
+            # its ends (a sample on an end is the state there)
+            i = min(max(int((ts - t0) // length), 0), n_steps - 1)
+            while i > 0 and t0 + i * length > ts:
+                i -= 1
+            while i < n_steps - 1 and t0 + (i + 1) * length <= ts:
+                i += 1
+            if i > j:
+                self.steps(d, t0 + j * length, length, i - j)
+                j = i
+            ta = t0 + j * length
+            xs = x.copy()
+            if ts == ta:
+                self.read(d, xs)
+                self.check(ts, xs)
+                self.record(ts, xs)
+            else:
+                self.sample(d, ta, ts, xs)
+        if n_steps > j:
+            self.steps(d, t0 + j * length, length, n_steps - j)
         self.read(d, x)
         self.check(t1, x)
         if self.report is not None:
@@ -571,15 +576,22 @@ class _MujocoRun:
 
     def sample(self, d: mujoco.MjData, ta: float, ts: float, x: FloatArray) -> None:
         """Record the state at ts [s] inside the step of ``d`` that starts at ta: one MuJoCo
-        step of the partial length ts - ta from the step's start, on the scratch copy."""
-        plant, s = self.plant, self.scratch
-        plant.mj.mj_copyData(s, plant.model, d)
-        if ts > ta:
-            self.steps(s, ta, ts - ta)
-        xs = x.copy()
-        self.read(s, xs)
-        self.check(ts, xs)
-        self.record(ts, xs, s)
+        step of the partial length ts - ta from the step's start; then the state of the
+        step's start is put back (``mj_step`` recomputes everything else from it)."""
+        saved = (
+            d.qpos.copy(),
+            d.qvel.copy(),
+            d.act.copy(),
+            d.qacc_warmstart.copy(),
+            d.qfrc_applied.copy(),
+            d.time,
+        )
+        self.steps(d, ta, ts - ta)
+        self.read(d, x)
+        self.check(ts, x)
+        self.record(ts, x)
+        d.qpos[:], d.qvel[:], d.act[:], d.qacc_warmstart[:], d.qfrc_applied[:] = saved[:5]
+        d.time = saved[5]
 
     def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
@@ -593,11 +605,10 @@ class _MujocoRun:
             if float(np.max(np.abs(xs))) >= bound:
                 raise _Stopped(Stop("diverged", t, x.copy(), ""))
 
-    def record(self, t: float, x: FloatArray, d: mujoco.MjData | None = None) -> None:
-        """Keep the sample (t, x), with MuJoCo's qacc of ``d`` (default the run's data)
-        under the force applied in its step."""
+    def record(self, t: float, x: FloatArray) -> None:
+        """Keep the sample (t, x), with MuJoCo's qacc under the force applied in its step."""
         plant = self.plant
-        d = plant.data if d is None else d
+        d = plant.data
         plant.mj.mj_forward(plant.model, d)  # qacc under the applied force
         self.loop.record(t, x)
         self.qdd.append(d.qacc[plant.dof_index].copy())
@@ -666,10 +677,11 @@ def run_mujoco(o: Options) -> Trajectory:
       ``min(T, max_step, 1 ms)`` equals h);
     - an output time :math:`t_s` inside a step :math:`[t_j, t_j + h_j]` is not
       interpolated: it is the state of one RK4 step of the partial length
-      :math:`t_s - t_j` from the step's start (on a copy of ``mjData``, so the run does
-      not depend on its output times), as the Pinocchio engine's samples are. Its error
+      :math:`t_s - t_j` from the step's start, as the Pinocchio engine's samples are. Its error
       is that of the run, :math:`O(h^4)` (the global RK4 error at :math:`t_j` plus a
-      local :math:`O(h^5)`), not an interpolation error; it costs one RK4 step a sample.
+      local :math:`O(h^5)`), not an interpolation error; it costs one RK4 step a sample,
+      and the step's start is put back after it (``qpos``, ``qvel``, ``act``, ``time``:
+      ``mj_step`` recomputes the rest), so the run does not depend on its output times.
 
     A time-varying disturbance is held over each physics step at its value at the step's
     midpoint (an O(h^2) error: MuJoCo's applied force is constant within a step). The
