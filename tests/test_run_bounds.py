@@ -213,3 +213,17 @@ def test_pace_stop_rule():
     assert msg is not None and "max_steps = 1000000 cannot be met" in msg
     # no progress at all (steps of 0 s at t = 0 in floating point)
     assert continuous.pace_stop(0.0, 0.0, 1000, 10.0, left, 10**6) is not None
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        (["--gains", "ke=5,ka=50,ku=-500,KP=1e300,KI=2"], "above the bound 1e+50"),
+        (["--gains", "ke=5,ka=50,ku=-500,KP=1,KI=2", "--t-final", "1e300"], "1e+09 s"),
+    ],
+)
+def test_the_cli_refuses_overflowing_input_with_exit_2(tmp_path, capsys, extra, match):
+    args = ["simulate", "cart_pendulum_incline", "--q-star", "0", "0", "--quiet"]
+    code = cli.main([*args, *extra, "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 2 and match in err, err
