@@ -10,14 +10,23 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    UTF-8 text), a default XML namespace (``<robot xmlns="...">``, as Drake writes) is
    removed from the element names, and a parent link named ``world`` that the file never
    declares (Drake's and others' convention) is added as an empty link, i.e. the fixed
-   world frame. Each change is recorded in a note (``Robot.load_notes``).
+   world frame. Details that play no part in the dynamics but that urdfdom refuses are
+   mended in the text handed to Pinocchio: a ``<material>`` without a name (Drake's models,
+   SolidWorks' ``name=""``) gets an internal one (:data:`UNNAMED_MATERIAL_PREFIX`); a
+   prismatic or revolute joint without ``<limit>`` is unbounded (a ``<limit>`` of
+   :data:`NO_LIMIT_TEXT` on every side is written); a negative ``effort`` or ``velocity``
+   (a placeholder some files use) is taken as undeclared, i.e. no limit. Each change is
+   recorded in a note (``Robot.load_notes``).
 3. **Validation**: unexpanded xacro, every inertial (finite numbers, positive mass for a
    body that carries inertia, a positive semi-definite tensor whose principal moments
    satisfy the triangle inequality, up to :data:`INERTIA_RTOL`), every joint (finite
-   origin, finite nonzero axis, numeric limits with lower <= upper, effort and velocity
-   >= 0), each a :class:`URDFError` naming the link or joint and the value. Links fixed to
-   their parent (sensor frames, covers) are merged into it by Pinocchio: a massless one is
-   accepted as it is, a non-physical tensor there is a note, not an error.
+   origin, finite nonzero axis, numeric limits with lower <= upper), each a
+   :class:`URDFError` naming the link or joint and the value. Links fixed to their parent
+   (sensor frames, covers) are merged into it by Pinocchio: a massless one is accepted as it
+   is, a non-physical tensor there is a note, not an error. On a moving link a non-physical
+   tensor is an error unless the caller passes ``inertia_check="warn"`` (an
+   :class:`InertiaWarning` and a note) or ``"off"`` (a note): planar models often give the
+   axes they never turn about numbers no rigid body has.
 4. **Pinocchio** (:func:`build_model`): urdfdom prints its reasons on the C ``stderr``
    only; file descriptor 2 is redirected to a temporary file around the parse so they go
    into the exception (or into the notes when the model loads anyway).
@@ -44,7 +53,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import MeshNotFoundWarning, URDFError, URDFFileNotFound
+from .errors import (
+    ConfigurationError,
+    InertiaWarning,
+    MeshNotFoundWarning,
+    URDFError,
+    URDFFileNotFound,
+)
 
 if TYPE_CHECKING:
     import pinocchio as pin
@@ -62,6 +77,21 @@ INERTIA_RTOL = 1e-3
 PRIMITIVE_DENSITY = 1000.0
 
 XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
+
+#: Prefix of the internal name given to a ``<material>`` without one (urdfdom needs a name;
+#: its colour is kept), followed by a counter.
+UNNAMED_MATERIAL_PREFIX = "pidpbc_unnamed_material_"
+
+#: The value written for "no limit" into the text handed to Pinocchio (the largest float64,
+#: Pinocchio's own default): a joint without ``<limit>``, a negative effort or velocity.
+NO_LIMIT_TEXT = repr(sys.float_info.max)
+
+#: Values of the ``inertia_check`` option: what a non-physical inertia tensor on a moving
+#: link does (an error, an :class:`InertiaWarning` and a note, a note only).
+INERTIA_CHECKS = ("error", "warn", "off")
+
+#: Joint types whose ``<limit>`` urdfdom requires.
+_LIMITED_TYPES = ("prismatic", "revolute")
 
 _SUPPORTED_TYPES = {"revolute", "continuous", "prismatic", "fixed"}
 _OUTSIDE_TYPES = {
@@ -265,8 +295,107 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
             + ", ".join(repr(u) for u in users)
             + ' is not declared: added <link name="world"/>, the fixed world frame'
         )
+    changed = _name_materials(root, notes) or changed
+    changed = _open_limits(root, notes) or changed
     xml = ET.tostring(root, encoding="unicode") if changed else body
     return root, xml, notes
+
+
+def _name_materials(root: ET.Element, notes: list[str]) -> bool:
+    """Give every ``<material>`` without a (non-empty) name an internal one, in place; a
+    note names the links. True when a name was given."""
+    taken = {m.get("name") for m in root.iter("material")}
+    count = given = 0
+    where: list[str] = []
+    for owner in [root, *root.findall("link")]:
+        materials = (
+            owner.findall("material")
+            if owner is root
+            else [m for v in owner.findall("visual") for m in v.findall("material")]
+        )
+        for mat in materials:
+            if mat.get("name"):
+                continue
+            name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
+            while name in taken:
+                count += 1
+                name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
+            mat.set("name", name)
+            taken.add(name)
+            count += 1
+            given += 1
+            label = "the robot" if owner is root else f"link {owner.get('name', '?')!r}"
+            if label not in where:
+                where.append(label)
+    if not where:
+        return False
+    notes.append(
+        f"{given} <material> element(s) without a name (in " + ", ".join(where) + ") accepted: "
+        f"given internal names {UNNAMED_MATERIAL_PREFIX}N (colours kept); a material plays "
+        "no part in the dynamics"
+    )
+    return True
+
+
+def declared_limit(raw: str | None, key: str) -> float | None:
+    """The value of ``<limit key=raw>`` as the library reads it, or None when undeclared:
+    absent, not a number (validation reports those), NaN, or a negative ``effort`` or
+    ``velocity`` (a placeholder for "no limit")."""
+    if raw is None:
+        return None
+    try:
+        val = float(raw)
+    except ValueError:
+        return None
+    if math.isnan(val) or (key in ("effort", "velocity") and val < 0.0):
+        return None
+    return val
+
+
+def _open_limits(root: ET.Element, notes: list[str]) -> bool:
+    """A prismatic or revolute joint without ``<limit>`` gets one of :data:`NO_LIMIT_TEXT`
+    on every side (unbounded); a negative effort or velocity is replaced by
+    :data:`NO_LIMIT_TEXT` (undeclared). In place, a note each; True when anything changed."""
+    unbounded: list[str] = []
+    changed = False
+    for joint in root.findall("joint"):
+        jname = joint.get("name", "?")
+        limit = joint.find("limit")
+        if limit is None:
+            if joint.get("type") in _LIMITED_TYPES:
+                ET.SubElement(
+                    joint,
+                    "limit",
+                    {
+                        "lower": "-" + NO_LIMIT_TEXT,
+                        "upper": NO_LIMIT_TEXT,
+                        "effort": NO_LIMIT_TEXT,
+                        "velocity": NO_LIMIT_TEXT,
+                    },
+                )
+                unbounded.append(f"{jname!r} ({joint.get('type')})")
+            continue
+        for key in ("effort", "velocity"):
+            raw = limit.get(key)
+            if raw is None or declared_limit(raw, key) is not None:
+                continue
+            try:
+                negative = float(raw) < 0.0
+            except ValueError:
+                continue  # not a number: validation names it
+            if negative:
+                limit.set(key, NO_LIMIT_TEXT)
+                changed = True
+                notes.append(
+                    f"joint {jname!r} declares a negative {key} limit {raw!r}: taken as "
+                    f"undeclared (no {key} limit)"
+                )
+    if unbounded:
+        notes.append(
+            "joint(s) " + ", ".join(unbounded) + " declare no <limit>: taken as unbounded "
+            "(no position, effort or velocity limit)"
+        )
+    return changed or bool(unbounded)
 
 
 # ---------------------------------------------------------------------------- numbers
@@ -380,7 +509,11 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
 
 
 def check_inertial(
-    link: ET.Element, source: str, fixed: bool, notes: list[str] | None = None
+    link: ET.Element,
+    source: str,
+    fixed: bool,
+    notes: list[str] | None = None,
+    inertia_check: str = "error",
 ) -> Inertial | None:
     """Physical validation of a link's inertial (module docstring, step 3).
 
@@ -388,8 +521,11 @@ def check_inertial(
     the body it is fixed to. A massless one (a sensor frame) is accepted whatever its tensor;
     a tensor that is not physical there (real descriptions carry such rounding on tiny
     links) is reported in ``notes`` instead of refused, and the merged bodies are checked
-    through M(q) (``Robot._check_mass_matrix``). On a link moved by its own joint every
-    violation is a :class:`URDFError`.
+    through M(q) (``Robot._check_mass_matrix``). On a link moved by its own joint a
+    violation (a negative moment, mass 0 with inertia, a tensor that is not positive
+    semi-definite or breaks the triangle inequality) is what ``inertia_check`` says:
+    ``"error"`` a :class:`URDFError` whose message names the option, ``"warn"`` an
+    :class:`InertiaWarning` and a note, ``"off"`` a note. M(q) is checked either way.
     """
     name = link.get("name", "?")
     inl = read_inertial(link, source)
@@ -397,31 +533,55 @@ def check_inertial(
         return None
     tensor = inl.inertia
     diag = np.diag(tensor)
+    problem: str | None = None
     if np.min(diag) < 0.0 and not fixed:
-        raise URDFError(
+        problem = (
             f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
-            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical",
-            source,
-            link=name,
+            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical"
         )
-    if not np.any(tensor) or (inl.mass == 0.0 and fixed):
+    elif not np.any(tensor) or (inl.mass == 0.0 and fixed):
         return inl
-    if inl.mass == 0.0:
-        raise URDFError(
+    elif inl.mass == 0.0:
+        problem = (
             f"link {name!r} has mass 0 but a nonzero inertia tensor (ixx, iyy, izz = "
             f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): a body that carries inertia needs "
-            "a positive mass",
+            "a positive mass"
+        )
+    else:
+        problem = _tensor_problem(name, tensor)
+    if problem is None:
+        return inl
+    if fixed:
+        if notes is not None:
+            notes.append(f"{problem}; accepted because the link is fixed to its parent body")
+        return inl
+    if inertia_check == "error":
+        raise URDFError(
+            f"{problem}. If the file is known to carry this (a planar model whose unused "
+            'axes have placeholder moments), load it with inertia_check="warn" '
+            '(Robot.from_urdf(..., inertia_check="warn"), pidpbc ... --inertia-check warn)',
             source,
             link=name,
         )
-    problem = _tensor_problem(name, tensor)
-    if problem is None:
-        return inl
-    if not fixed:
-        raise URDFError(problem, source, link=name)
     if notes is not None:
-        notes.append(f"{problem}; accepted because the link is fixed to its parent body")
+        notes.append(f"{problem}; loaded anyway (inertia_check={inertia_check!r})")
+    if inertia_check == "warn":
+        warnings.warn(
+            f"{problem}; loaded anyway because inertia_check='warn' ({source})",
+            InertiaWarning,
+            stacklevel=4,  # check_inertial <- parse_urdf <- Robot.from_urdf <- caller
+        )
     return inl
+
+
+def check_inertia_option(inertia_check: object) -> str:
+    """``inertia_check`` as given, or a ConfigurationError naming the values allowed."""
+    if not isinstance(inertia_check, str) or inertia_check not in INERTIA_CHECKS:
+        raise ConfigurationError(
+            f"inertia_check must be one of {', '.join(repr(c) for c in INERTIA_CHECKS)}, "
+            f"got {inertia_check!r:.60}"
+        )
+    return inertia_check
 
 
 def _tensor_problem(name: str, tensor: FloatArray) -> str | None:
@@ -455,12 +615,6 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
         ) from exc
     if math.isnan(val):
         raise URDFError(f"joint {jname!r} has limit {key}={raw!r} (NaN)", source, joint=jname)
-    if key in ("effort", "velocity") and val < 0.0:
-        raise URDFError(
-            f"joint {jname!r} has a negative {key} limit {raw!r}; expected a value >= 0",
-            source,
-            joint=jname,
-        )
     return val
 
 
@@ -538,8 +692,10 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
     return jname, jtype, plink, clink
 
 
-def parse_urdf(text: str, source: str) -> UrdfInfo:
-    """Normalise and validate the URDF before Pinocchio sees it, with errors naming the cause."""
+def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo:
+    """Normalise and validate the URDF before Pinocchio sees it, with errors naming the cause
+    (``inertia_check``: see :func:`check_inertial`)."""
+    inertia_check = check_inertia_option(inertia_check)
     root, xml, notes = normalise(text, source)
     links: dict[str, ET.Element] = {}
     for link in root.findall("link"):
@@ -557,7 +713,7 @@ def parse_urdf(text: str, source: str) -> UrdfInfo:
         types[jname], parents[jname], children[jname] = jtype, plink, clink
     moved = {c for j, c in children.items() if types[j] != "fixed"}
     for lname, link in links.items():
-        check_inertial(link, source, fixed=lname not in moved, notes=notes)
+        check_inertial(link, source, lname not in moved, notes, inertia_check)
     trans: list[str] = []
     for tr in root.findall("transmission"):
         for j in tr.findall("joint"):

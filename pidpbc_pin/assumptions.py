@@ -122,6 +122,11 @@ class AssumptionReport(CheckReport):
         s, m: numbers of unactuated and actuated coordinates.
         length_scale: L [m] of the scaled coordinates (see the module docstring).
         energy_scale: :math:`E_0 = m_{tot}|g|L` [J].
+        load_notes: what loading the robot changed or reported
+            (:attr:`Robot.load_notes <pidpbc_pin.robot.Robot.load_notes>`: an unnamed
+            material named, a joint without ``<limit>`` taken as unbounded, a non-physical
+            inertia passed with ``inertia_check``...): the verdict is on the robot so read,
+            and the report says so.
 
     Look-up, iteration, rendering and ``to_dict`` come from
     :class:`~pidpbc_pin.reports.CheckReport`.
@@ -135,9 +140,16 @@ class AssumptionReport(CheckReport):
     m: int
     length_scale: float
     energy_scale: float
+    load_notes: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        notes = self.load_notes
+        if not isinstance(notes, tuple) or not all(isinstance(n, str) for n in notes):
+            raise ConfigurationError(
+                "AssumptionReport(load_notes=...) must be a tuple of str, got "
+                f"{type(notes).__name__} {notes!r:.60}"
+            )
         for name in ("s", "m"):
             value = getattr(self, name)
             if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
@@ -176,7 +188,8 @@ class AssumptionReport(CheckReport):
     def _notes(self) -> list[str]:
         return [
             "Residuals are relative, in scaled coordinates (prismatic lengths / L, "
-            f"L = {self.length_scale:.3g} m; energy scale E0 = {self.energy_scale:.3g} J)."
+            f"L = {self.length_scale:.3g} m; energy scale E0 = {self.energy_scale:.3g} J).",
+            *(f"Load note: {n}" for n in self.load_notes),
         ]
 
     def _extra_dict(self) -> dict[str, object]:
@@ -185,6 +198,7 @@ class AssumptionReport(CheckReport):
             "m": int(self.m),
             "length_scale": float(self.length_scale),
             "energy_scale": float(self.energy_scale),
+            "load_notes": list(self.load_notes),
         }
 
 
@@ -563,6 +577,7 @@ def check_assumptions(
         m=m,
         length_scale=L,
         energy_scale=e0,
+        load_notes=tuple(robot.load_notes),
     )
 
 

@@ -71,6 +71,9 @@ MAX_SUBSETS = 4096
 DEFAULT_MAXITER = 30
 #: ``--t-final`` of simulate [s].
 DEFAULT_T_FINAL = 10.0
+#: Values of ``--inertia-check`` (``Robot.from_urdf(inertia_check=...)``; the first is the
+#: default, ``pidpbc_pin._urdf.INERTIA_CHECKS``).
+INERTIA_CHECKS = ("error", "warn", "off")
 #: Width of the progress bar [characters].
 PROGRESS_WIDTH = 30
 #: Longest error message printed on one line of stderr [characters].
@@ -113,7 +116,9 @@ class _Progress:
         sys.stderr.flush()
 
 
-def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Robot:
+def _load_robot(
+    urdf: str, actuated: Sequence[str] | None, inertia_check: str = INERTIA_CHECKS[0]
+) -> Robot:
     from . import models
     from .robot import Robot
 
@@ -135,7 +140,7 @@ def _load_robot(urdf: str, actuated: Sequence[str] | None) -> Robot:
             f"URDF file not found: {urdf!r} ({what}); it is not the name of a bundled model "
             "either: " + ", ".join(bundled)
         )
-    robot = Robot.from_urdf(urdf, actuated)
+    robot = Robot.from_urdf(urdf, actuated, inertia_check=inertia_check)
     for note in robot.load_notes:  # what loading changed (namespace, world link...)
         print(f"pidpbc: note: {note}", file=sys.stderr)
     return robot
@@ -282,7 +287,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         return _check_all_actuations(args)
     if args.max_actuated is not None:
         raise _Usage("--max-actuated goes with --all-actuations")
-    robot = _load_robot(args.urdf, args.actuated)
+    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     report = check_assumptions(robot, samples=args.samples, seed=args.seed, tolerance=args.tol)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
@@ -300,11 +305,28 @@ def _check_all_actuations(args: argparse.Namespace) -> int:
     urdf = args.urdf
     if os.path.exists(urdf) and not os.path.isfile(urdf):
         raise _Usage(f"URDF file not found: {urdf!r} (a directory)")
+    base: Any = urdf
+    if args.inertia_check != INERTIA_CHECKS[0] and os.path.isfile(urdf):
+        base = _any_actuation(urdf, args.inertia_check)
     table = find_actuations(
-        urdf, max_actuated=args.max_actuated, samples=args.samples, seed=args.seed
+        base, max_actuated=args.max_actuated, samples=args.samples, seed=args.seed
     )
     print(json.dumps(table.to_dict(), indent=2) if args.json else table)
     return EXIT_OK if table.in_class else EXIT_NOT_IN_CLASS
+
+
+def _any_actuation(urdf: str, inertia_check: str) -> Robot:
+    """The URDF loaded with ``inertia_check`` and its transmissions' actuation, else the
+    first movable joint actuated (``find_actuations`` tries every set from it)."""
+    from .errors import ActuationError
+    from .robot import Robot
+
+    try:
+        return Robot.from_urdf(urdf, inertia_check=inertia_check)
+    except ActuationError as exc:
+        if len(exc.valid_joints) < 2:
+            raise
+        return Robot.from_urdf(urdf, [exc.valid_joints[0]], inertia_check=inertia_check)
 
 
 def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]] | None:
@@ -329,7 +351,7 @@ def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]]
 def _cmd_tune(args: argparse.Namespace) -> int:
     from .analysis.tuning import tune_gains
 
-    robot = _load_robot(args.urdf, args.actuated)
+    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     q_star = _vector(args.q_star, robot.n, "--q-star")
     try:
         res = tune_gains(
@@ -358,7 +380,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from .controller import PIDPBC
     from .simulation import simulate
 
-    robot = _load_robot(args.urdf, args.actuated)
+    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     gains = _parse_gains(args.gains)
     out = _output_dir(args.out)
     q_star = _q_star(args.q_star, robot.n)
@@ -478,6 +500,16 @@ def _add_urdf(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("urdf", help="URDF file, or the name of a bundled model")
 
 
+def _add_inertia_check(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--inertia-check",
+        choices=INERTIA_CHECKS,
+        default=INERTIA_CHECKS[0],
+        help="a moving link's non-physical inertia (triangle inequality, indefinite): "
+        "error, or load it with a warning (planar models with unused axes) or a note",
+    )
+
+
 def _add_check(sub: Any) -> None:
     """``pidpbc check``: the class check A1-A4, A6, A8, A9 (or every actuation)."""
     c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF")
@@ -517,6 +549,7 @@ def _add_check(sub: Any) -> None:
         metavar="K",
         help="with --all-actuations: largest number of actuated joints (n - 1)",
     )
+    _add_inertia_check(c)
     c.set_defaults(func=_cmd_check)
 
 
@@ -565,6 +598,7 @@ def _add_tune(sub: Any) -> None:
         help=f"generations of the search ({DEFAULT_MAXITER})",
     )
     t.add_argument("--json", action="store_true", help="print the result as JSON")
+    _add_inertia_check(t)
     t.set_defaults(func=_cmd_tune)
 
 
@@ -628,6 +662,7 @@ def _add_simulate(sub: Any) -> None:
     s.add_argument("--control-period", type=float, help="sampled-data control period [s]")
     s.add_argument("--out", required=True, help="output directory")
     _add_quiet(s)
+    _add_inertia_check(s)
     s.set_defaults(func=_cmd_simulate)
 
 

@@ -26,6 +26,7 @@ __all__ = [
     "ControlUnavailable",
     "EquilibriumError",
     "GainError",
+    "InertiaWarning",
     "JointLimitWarning",
     "MeshNotFoundWarning",
     "MeshWarning",
@@ -191,6 +192,12 @@ class EquilibriumError(PidPbcError, ValueError):
 
 class SimulationError(PidPbcError, RuntimeError):
     """A closed-loop simulation cannot be started or run."""
+
+
+class InertiaWarning(PidPbcWarning):
+    """A moving link's inertia tensor is not that of a rigid body (a negative or indefinite
+    tensor, moments that break the triangle inequality, inertia without mass), loaded
+    because the caller asked (``Robot.from_urdf(..., inertia_check="warn")``)."""
 
 
 class MeshNotFoundWarning(PidPbcWarning):

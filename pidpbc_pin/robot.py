@@ -33,7 +33,6 @@ import math
 import os
 import types
 import warnings
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -483,6 +482,7 @@ class Robot:
         springs: Mapping[str, SpringSpec] | None = None,
         package_dirs: Sequence[str | os.PathLike[str]] = (),
         name: str | None = None,
+        inertia_check: str = "error",
     ) -> Robot:
         """Load a robot from a URDF file path or an XML string.
 
@@ -494,10 +494,13 @@ class Robot:
         Files as real users have them load: the text is decoded as its byte-order mark or
         XML declaration says (UTF-8, UTF-16, Latin-1...); a default XML namespace is
         removed; an undeclared parent link ``world`` is added as the fixed world frame; a
-        visual mesh that cannot be found is drawn as a primitive (see :attr:`visual_model`).
-        Each such change is listed in :attr:`load_notes`. Every inertial and joint is
-        validated first (finite numbers, positive mass for a body with inertia, a positive
-        semi-definite inertia satisfying the triangle inequality up to
+        visual mesh that cannot be found is drawn as a primitive (see :attr:`visual_model`);
+        a ``<material>`` without a name is given an internal one; a prismatic or revolute
+        joint without ``<limit>`` is unbounded; a negative ``effort`` or ``velocity`` is
+        taken as undeclared (no limit, ``inf`` in :attr:`effort_limits` /
+        :attr:`velocity_limits`). Each such change is listed in :attr:`load_notes`. Every
+        inertial and joint is validated first (finite numbers, positive mass for a body with
+        inertia, a positive semi-definite inertia satisfying the triangle inequality up to
         :data:`INERTIA_RTOL`, lower <= upper limits, no unexpanded xacro).
 
         Args:
@@ -510,17 +513,25 @@ class Robot:
                 [N m/rad].
             package_dirs: directories to resolve ``package://`` mesh URIs (visuals only).
             name: robot name (default: the URDF's).
+            inertia_check: what a moving link's non-physical inertia tensor (negative or
+                indefinite, principal moments breaking the triangle inequality, inertia
+                without mass) does: ``"error"`` (default) a :class:`URDFError` naming this
+                option; ``"warn"`` an :class:`~pidpbc_pin.errors.InertiaWarning` and a load
+                note; ``"off"`` a load note only. For a file known to carry such numbers,
+                e.g. a planar model whose unused axes have placeholder moments; the mass
+                matrix M(q) is checked for singularity either way.
 
         Raises:
             URDFError: missing or binary file, malformed XML, unexpanded xacro, non-physical
                 inertials, bad joint numbers, dangling links, joints outside the class, or
                 Pinocchio refusing the file (its own messages are in the error).
             ActuationError: unknown, empty or complete actuated set, or not joint names.
-            ConfigurationError: bad ``gravity`` or ``springs``.
+            ConfigurationError: bad ``gravity``, ``springs`` or ``inertia_check``.
         """
+        inertia_check = _urdf.check_inertia_option(inertia_check)
         xml, path = _urdf.read_urdf(urdf)
         source = path or _urdf.short_source(xml)
-        info = _urdf.parse_urdf(xml, source)
+        info = _urdf.parse_urdf(xml, source, inertia_check)
         movable = [j for j, t in info.joint_types.items() if t != "fixed"]
         from_transmissions = actuated is None
         if actuated is None:
@@ -628,11 +639,13 @@ class Robot:
         *,
         gravity: Iterable[float] | None = None,
         springs: Mapping[str, SpringSpec] | None = None,
+        inertia_check: str = "error",
     ) -> Robot:
         """Load a model of the ``example-robot-data`` package by its loader name.
 
         Only the URDF is read (no meshes are loaded until a visualiser asks for them). A
         model whose loader adds a free-flyer root joint is reported as outside the class.
+        ``inertia_check`` as in :meth:`from_urdf`.
 
         Raises:
             URDFError: unknown name, SDF-only model, floating base or other joints outside
@@ -675,6 +688,7 @@ class Robot:
             springs=springs,
             package_dirs=[os.path.join(model_path, "..", "..")],
             name=name,
+            inertia_check=inertia_check,
         )
         return robot
 
@@ -1207,20 +1221,20 @@ class Robot:
     def _read_urdf_limit(self, attribute: str) -> FloatArray:
         """``<limit attribute=...>`` of the URDF per coordinate (inf where none)."""
         out = np.full(self.n, np.inf)
-        try:
-            root = ET.fromstring(cast(str, self._urdf_xml))
-        except ET.ParseError:  # pragma: no cover - parsed once already
+        try:  # the document Pinocchio was given (namespace removed, placeholders undeclared)
+            root = _urdf.normalise(cast(str, self._urdf_xml), self.source or self.name)[0]
+        except URDFError:  # pragma: no cover - parsed once already
             return out
         given: dict[str, float] = {}
         for joint in root.findall("joint"):
             lim = joint.find("limit")
-            if lim is not None and lim.get(attribute) is not None:
-                try:
-                    given[joint.get("name", "")] = float(lim.get(attribute, ""))
-                except ValueError:
-                    continue
+            if lim is None:
+                continue
+            val = _urdf.declared_limit(lim.get(attribute), attribute)
+            if val is not None:
+                given[joint.get("name", "")] = val
         for i, c in enumerate(self.coordinate_names):
-            if c in given and math.isfinite(given[c]):
+            if c in given and math.isfinite(given[c]) and abs(given[c]) < PINOCCHIO_NO_LIMIT:
                 out[i] = abs(given[c])
         return out
 

@@ -86,24 +86,52 @@ def test_undeclared_world_link_is_the_world_frame(plain):
 
 def test_pinocchio_messages_go_into_the_exception():
     xml = _text("spaces_in_names.urdf").replace(
-        '<limit lower="-1" upper="1" effort="20" velocity="5"/>', ""
+        '<limit lower="-1" upper="1" effort="20" velocity="5"/>',
+        '<limit lower="-1" upper="1" velocity="5"/>',
     )
     with pytest.raises(
         URDFError,
-        match=r"Pinocchio could not build the model: Joint \[cart "
-        r"slide\] is of type PRISMATIC without limits",
+        match=r"Pinocchio could not build the model: joint \[cart slide\]: limit has no effort",
     ):
         pp.Robot.from_urdf(xml)
 
 
+def test_a_prismatic_joint_without_limit_is_unbounded_with_a_note():
+    # urdfdom refuses it ("PRISMATIC without limits"); the text handed over gets an open limit
+    xml = _text("spaces_in_names.urdf").replace(
+        '<limit lower="-1" upper="1" effort="20" velocity="5"/>', ""
+    )
+    robot = pp.Robot.from_urdf(xml)
+    (note,) = robot.load_notes
+    assert "joint(s) 'cart slide' (prismatic) declare no <limit>: taken as unbounded" in note
+    i = robot.coordinate_names.index("cart slide")
+    assert robot.position_limits()[0][i] == -np.inf and robot.position_limits()[1][i] == np.inf
+    assert robot.effort_limits[i] == np.inf and robot.velocity_limits[i] == np.inf
+
+
 def test_pinocchio_messages_of_a_file_it_loads_anyway_are_noted():
+    xml = _text("spaces_in_names.urdf").replace(
+        '<link name="world"/>',
+        '<link name="world"><visual><geometry><cone radius="1"/></geometry></visual></link>',
+    )
+    robot = pp.Robot.from_urdf(xml)
+    assert "Pinocchio: Unknown geometry type 'cone'" in robot.load_notes
+
+
+def test_an_unnamed_material_is_named_with_a_note():
+    # urdfdom refuses a visual <material> without a name ("Visual material must contain a
+    # name attribute"); the text handed over names it and keeps its colour
     xml = _text("spaces_in_names.urdf").replace(
         '<link name="world"/>',
         '<link name="world"><visual><geometry><box size="1 1 1"/></geometry>'
         '<material><color rgba="1 0 0 1"/></material></visual></link>',
     )
     robot = pp.Robot.from_urdf(xml)
-    assert "Pinocchio: Visual material must contain a name attribute" in robot.load_notes
+    (note,) = robot.load_notes
+    assert "1 <material> element(s) without a name (in link 'world') accepted" in note
+    assert not any("Visual material must contain a name" in n for n in robot.load_notes)
+    (visual,) = robot.visual_model.geometryObjects
+    assert np.allclose(visual.meshColor, [1.0, 0.0, 0.0, 1.0])
 
 
 @pytest.mark.parametrize(
@@ -297,6 +325,33 @@ def test_corpus_file_is_refused_with_the_reason(name, message):
     assert str(DATA / name) in str(exc.value)
 
 
+@pytest.mark.parametrize(
+    "name", ["inertia_indefinite.urdf", "inertia_triangle.urdf", "massless_with_inertia.urdf"]
+)
+def test_a_non_physical_inertia_names_the_option_that_passes_it(name):
+    with pytest.raises(URDFError, match=r'load it with inertia_check="warn"') as exc:
+        pp.Robot.from_urdf(DATA / name)
+    reason = str(exc.value).split(". If the file")[0]
+    with pytest.warns(pp.InertiaWarning, match="loaded anyway because inertia_check='warn'"):
+        robot = pp.Robot.from_urdf(DATA / name, inertia_check="warn")
+    assert any(
+        n.startswith(reason.split(" (")[0]) and "inertia_check='warn'" in n
+        for n in robot.load_notes
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        quiet = pp.Robot.from_urdf(DATA / name, inertia_check="off")
+    assert any("inertia_check='off'" in n for n in quiet.load_notes)
+
+
+@pytest.mark.parametrize("value", ["warning", "", None, True])
+def test_inertia_check_takes_three_values(value):
+    with pytest.raises(
+        pp.ConfigurationError, match="inertia_check must be one of 'error', 'warn', 'off'"
+    ):
+        pp.Robot.from_urdf(DATA / "inertia_triangle.urdf", inertia_check=value)
+
+
 def _with_pole_inertial(inertial: str) -> str:
     xml = _text("spaces_in_names.urdf")
     start = xml.index("<inertial>", xml.index('<link name="pole_link">'))
@@ -326,7 +381,6 @@ def test_triangle_inequality_has_a_stated_tolerance_for_cad_rounding():
         ),
         ('<axis xyz="0 1 0"/>', '<axis xyz="0 0 0"/>', r"joint 'pole hinge' has the zero axis"),
         ('<axis xyz="0 1 0"/>', '<axis xyz="0 inf 0"/>', r"joint 'pole hinge' axis xyz"),
-        ('effort="20"', 'effort="-1"', r"joint 'cart slide' has a negative effort limit '-1'"),
         ('lower="-1"', 'lower="minus one"', r"non-numeric limit lower='minus one'"),
     ],
 )
@@ -335,6 +389,23 @@ def test_joint_numbers_are_checked(old, new, message):
     assert old in xml
     with pytest.raises(URDFError, match=message):
         pp.Robot.from_urdf(xml.replace(old, new, 1))
+
+
+@pytest.mark.parametrize(
+    "key, attribute", [("effort", "effort_limits"), ("velocity", "velocity_limits")]
+)
+def test_a_negative_effort_or_velocity_is_undeclared_with_a_note(key, attribute):
+    # once refused ("negative effort limit '-1'"); some files write -1 for "no limit"
+    xml = _text("spaces_in_names.urdf")
+    old = {"effort": 'effort="20"', "velocity": 'velocity="5"'}[key]
+    robot = pp.Robot.from_urdf(xml.replace(old, f'{key}="-1"', 1))
+    (note,) = robot.load_notes
+    assert f"joint 'cart slide' declares a negative {key} limit '-1': taken as undeclared" in note
+    i = robot.coordinate_names.index("cart slide")
+    assert getattr(robot, attribute)[i] == np.inf
+    # the document Pinocchio read says "no limit" too (its own default, the largest float)
+    model_limit = robot.model.effortLimit if key == "effort" else robot.model.velocityLimit
+    assert float(model_limit[robot.velocity_index[i]]) > 1e300
 
 
 def test_massless_sensor_frames_on_fixed_joints_stay_accepted():
