@@ -331,3 +331,13 @@ def test_an_internal_material_name_never_takes_a_users_name():
     names = [m.get("name") for m in root.iter("material")]
     assert len(set(names)) == len(names) == 4 and taken in names
     assert f"3 {UNNAMED}" in " ".join(notes)
+
+
+def test_limits_are_read_through_a_default_namespace():
+    """Drake writes ``<robot xmlns="https://drake.mit.edu">``: the limits are read from the
+    document Pinocchio was given (namespace removed), not missed in the namespaced one."""
+    robot = pp.Robot.from_urdf(DATA / "namespace_default.urdf")
+    i = robot.coordinate_names.index("cart")
+    assert robot.effort_limits[i] == 20.0 and robot.velocity_limits[i] == 5.0
+    lo, hi = robot.position_limits()
+    assert (lo[i], hi[i]) == (-1.0, 1.0)
