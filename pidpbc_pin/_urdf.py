@@ -6,7 +6,11 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    (appendix F): a byte-order mark (UTF-8, UTF-16 LE/BE, UTF-32) wins, then the
    ``encoding`` of the XML declaration, then UTF-8. A file that is not text (NUL bytes, or
    bytes that are not valid in the declared encoding) is a :class:`URDFError`.
-2. **Normalisation** (:func:`normalise`): the XML declaration is dropped (Pinocchio gets
+2. **Normalisation** (:func:`normalise`): the file is parsed once, and that parse is the one
+   document both the checks and Pinocchio read. XML entities declared in a DOCTYPE are
+   expanded (Pinocchio's parser reads no DTD and would drop an ``<inertial>`` whose values
+   are entities), with a note; external entities (``SYSTEM``/``PUBLIC``) and entity bombs
+   are a :class:`URDFError`. The XML declaration is dropped (Pinocchio gets
    UTF-8 text), a default XML namespace (``<robot xmlns="...">``, as Drake writes) is
    removed from the element names, and a parent link named ``world`` that the file never
    declares (Drake's and others' convention) is added as an empty link, i.e. the fixed
@@ -29,7 +33,9 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    axes they never turn about numbers no rigid body has.
 4. **Pinocchio** (:func:`build_model`): urdfdom prints its reasons on the C ``stderr``
    only; file descriptor 2 is redirected to a temporary file around the parse so they go
-   into the exception (or into the notes when the model loads anyway).
+   into the exception (or into the notes when the model loads anyway). Its body inertias
+   are then compared with those the checks read (:func:`check_model_inertias`): an
+   ``<inertial>`` it could not parse is an error, never a silent other robot.
 
 Visual geometry (:func:`visual_xml`): a mesh file that cannot be found is replaced by a box
 with the principal moments of the link's inertial (or a sphere for a point mass), with a
@@ -107,6 +113,9 @@ _BOMS = (
     (codecs.BOM_UTF16_BE, "utf-16-be"),
 )
 _DECLARATION = re.compile(r"^\s*<\?xml\b[^>]*\?>", re.S)
+_DOCTYPE = re.compile(r"<!DOCTYPE\b", re.I)
+_ROOT_START = re.compile(r"<robot\b")
+_ENTITY = re.compile(r"<!ENTITY\s+(%\s+)?([^\s>]+)\s+(SYSTEM|PUBLIC)?", re.S)
 _DECLARED_ENCODING = re.compile(rb"^\s*<\?xml\b[^>]*?\bencoding\s*=\s*[\"']([A-Za-z0-9._-]+)")
 _XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|anon)\b")
 
@@ -202,8 +211,9 @@ class UrdfInfo:
     joint_parent: dict[str, str]
     joint_child: dict[str, str]
     transmission_joints: tuple[str, ...]
-    xml: str  # normalised text
+    xml: str  # normalised text, the one document Pinocchio is given
     notes: tuple[str, ...]
+    inertials: dict[str, Inertial | None]  # every link's inertial as checked
 
 
 def _local(tag: str) -> tuple[str | None, str]:
@@ -239,6 +249,31 @@ def _check_xacro(root: ET.Element, source: str) -> None:
             )
 
 
+def _check_entities(text: str, source: str) -> list[str]:
+    """Names of the internal entities the DOCTYPE declares; external ones (SYSTEM, PUBLIC:
+    another file's content) are a URDFError. Only the prolog (before ``<robot``) is read."""
+    prolog = _prolog(text)
+    if not _DOCTYPE.search(prolog):
+        return []
+    names = []
+    for match in _ENTITY.finditer(prolog):
+        if match.group(3):
+            raise URDFError(
+                f"the DOCTYPE declares the external XML entity {match.group(2)!r} "
+                f"({match.group(3)}): another file's content, which is not read; write the "
+                "values into the URDF (or expand it with xacro)",
+                source,
+            )
+        names.append(("%" if match.group(1) else "") + match.group(2))
+    return names
+
+
+def _prolog(text: str) -> str:
+    """The text before the root element (where a DOCTYPE must stand)."""
+    root = _ROOT_START.search(text)
+    return text[: root.start()] if root else text
+
+
 def _parse_xml(text: str, source: str) -> ET.Element:
     try:
         return ET.fromstring(text)
@@ -247,6 +282,12 @@ def _parse_xml(text: str, source: str) -> ET.Element:
             raise URDFError(
                 "the file uses <xacro:...> elements: it is a xacro template, not a URDF; run "
                 "xacro first (xacro in.urdf.xacro > out.urdf)",
+                source,
+            ) from exc
+        if "amplification" in str(exc):
+            raise URDFError(
+                f"the XML entities of the DOCTYPE expand far beyond the file's size (an entity "
+                f"bomb; the XML parser stopped: {exc}); write the values as plain numbers",
                 source,
             ) from exc
         raise URDFError(f"malformed XML: {exc}", source) from exc
@@ -270,9 +311,19 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     an undeclared ``world`` parent link added."""
     notes: list[str] = []
     body = _DECLARATION.sub("", text.lstrip("\ufeff"), count=1)  # a BOM read as text, too
+    entities = _check_entities(body, source)
     root = _parse_xml(body, source)
     _check_xacro(root, source)
-    changed = False
+    # the parse above expanded the entities; Pinocchio's parser reads no DTD (it would drop
+    # an <inertial> whose values are entities): it is given the expanded document
+    changed = bool(_DOCTYPE.search(_prolog(body)))
+    if entities:
+        notes.append(
+            "expanded the XML entities "
+            + ", ".join(repr(e) for e in entities)
+            + " declared in the DOCTYPE: Pinocchio is given the expanded document, the one "
+            "the checks read"
+        )
     ns = _strip_default_namespace(root)
     if ns is not None:
         changed = True
@@ -712,15 +763,23 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         jname, jtype, plink, clink = _check_joint(joint, set(links), source)
         types[jname], parents[jname], children[jname] = jtype, plink, clink
     moved = {c for j, c in children.items() if types[j] != "fixed"}
-    for lname, link in links.items():
-        check_inertial(link, source, lname not in moved, notes, inertia_check)
+    inertials: dict[str, Inertial | None] = {}
+    for lname, link in links.items():  # a loop, not a comprehension: the warnings' stacklevel
+        inertials[lname] = check_inertial(link, source, lname not in moved, notes, inertia_check)
     trans: list[str] = []
     for tr in root.findall("transmission"):
         for j in tr.findall("joint"):
             if j.get("name"):
                 trans.append(j.get("name"))  # type: ignore[arg-type]
     return UrdfInfo(
-        root.get("name", "robot"), types, parents, children, tuple(trans), xml, tuple(notes)
+        root.get("name", "robot"),
+        types,
+        parents,
+        children,
+        tuple(trans),
+        xml,
+        tuple(notes),
+        inertials,
     )
 
 
@@ -777,6 +836,68 @@ def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
         why = "; ".join(msgs) if msgs else str(error)
         raise URDFError(f"Pinocchio could not build the model: {why}", source) from error
     return model, msgs
+
+
+#: Relative tolerance of :func:`check_model_inertias`: the same numbers of the same text,
+#: moved through fixed-joint placements in float64, agree to ~1e-15.
+SAME_INERTIA_RTOL = 1e-9
+
+
+def check_model_inertias(
+    model: pin.Model,
+    inertials: dict[str, Inertial | None],
+    messages: Sequence[str],
+    source: str,
+) -> None:
+    """Raise a URDFError unless Pinocchio's body inertias are those the checks read.
+
+    Each link's inertial (mass m, centre of mass c, tensor R I R^T in the link frame) is
+    moved into the frame of the joint Pinocchio attaches the link to (fixed links are
+    merged) and summed per joint; every joint's spatial inertia (6, 6) must match
+    ``model.inertias`` to :data:`SAME_INERTIA_RTOL` of the largest entry. A mismatch means
+    Pinocchio read another robot (an ``<inertial>`` it could not parse and dropped): an
+    error naming the joint, the masses and urdfdom's messages, never a silent other robot.
+    """
+    import pinocchio as pin
+
+    expected = [pin.Inertia.Zero() for _ in range(model.njoints)]
+    links: dict[int, list[str]] = {j: [] for j in range(model.njoints)}
+    for lname, inl in inertials.items():
+        if inl is None or (inl.mass == 0.0 and not np.any(inl.inertia)):
+            continue
+        if not model.existFrame(lname, pin.FrameType.BODY):
+            raise URDFError(
+                f"Pinocchio's model has no body for link {lname!r}, which carries mass "
+                f"{inl.mass:g} kg in the file",
+                source,
+                link=lname,
+            )
+        frame = model.frames[model.getFrameId(lname, pin.FrameType.BODY)]
+        tensor = inl.rotation @ inl.inertia @ inl.rotation.T
+        body = pin.Inertia(inl.mass, inl.com, 0.5 * (tensor + tensor.T))
+        expected[frame.parentJoint] = expected[frame.parentJoint] + frame.placement.act(body)
+        links[frame.parentJoint].append(lname)
+    scale = max(
+        [float(np.max(np.abs(i.matrix()))) for i in expected]
+        + [float(np.max(np.abs(i.matrix()))) for i in model.inertias]
+        + [1e-300]
+    )
+    for j in range(model.njoints):
+        got, want = model.inertias[j], expected[j]
+        if np.max(np.abs(got.matrix() - want.matrix())) <= SAME_INERTIA_RTOL * scale:
+            continue
+        where = ", ".join(repr(n) for n in links[j]) or "none with an inertial"
+        said = "; ".join(messages) if messages else "no message"
+        raise URDFError(
+            f"Pinocchio read other inertial values than the file's checks for the body of "
+            f"joint {model.names[j]!r} (links {where}): mass {float(got.mass):.6g} kg, "
+            f"centre of mass {np.array2string(np.asarray(got.lever), precision=4)} in "
+            f"Pinocchio's model, mass {float(want.mass):.6g} kg, centre of mass "
+            f"{np.array2string(np.asarray(want.lever), precision=4)} in the file; it could "
+            f"not parse an <inertial> (urdfdom: {said}): write its values as plain numbers",
+            source,
+            joint=str(model.names[j]),
+        )
 
 
 # ---------------------------------------------------------------------------- visuals

@@ -548,6 +548,7 @@ class Robot:
                 if j in info.joint_types and info.joint_types[j] == "fixed":
                     raise ActuationError(f"joint {j!r} is fixed and cannot be actuated", movable)
         model, messages = _urdf.build_model(info.xml, source)
+        _urdf.check_model_inertias(model, info.inertials, messages, source)
         if from_transmissions:
             order = joint_ids(model)
             actuated = sorted(actuated, key=lambda j: order.get(j, len(order)))
