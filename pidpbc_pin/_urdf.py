@@ -15,8 +15,8 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    removed from the element names, and a parent link named ``world`` that the file never
    declares (Drake's and others' convention) is added as an empty link, i.e. the fixed
    world frame. Details that play no part in the dynamics but that urdfdom refuses are
-   mended in the text handed to Pinocchio: a ``<material>`` without a name (Drake's models,
-   SolidWorks' ``name=""``) gets an internal one (:data:`UNNAMED_MATERIAL_PREFIX`); a
+   mended in the text handed to Pinocchio: a ``<material>`` without a name (Drake's models)
+   gets an internal one (:data:`UNNAMED_MATERIAL_PREFIX`); a
    prismatic or revolute joint without ``<limit>`` is unbounded (a ``<limit>`` of
    :data:`NO_LIMIT_TEXT` on every side is written); a negative ``effort`` or ``velocity``
    (a placeholder some files use) is taken as undeclared, i.e. no limit. Each change is
@@ -353,8 +353,9 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
 
 
 def _name_materials(root: ET.Element, notes: list[str]) -> bool:
-    """Give every ``<material>`` without a (non-empty) name an internal one, in place; a
-    note names the links. True when a name was given."""
+    """Give every ``<material>`` without a ``name`` attribute an internal one, in place; a
+    note names the links. True when a name was given. An empty name (SolidWorks'
+    ``name=""``) is left as it is: urdfdom takes it, colour and all."""
     taken = {m.get("name") for m in root.iter("material")}
     count = given = 0
     where: list[str] = []
@@ -365,7 +366,7 @@ def _name_materials(root: ET.Element, notes: list[str]) -> bool:
             else [m for v in owner.findall("visual") for m in v.findall("material")]
         )
         for mat in materials:
-            if mat.get("name"):
+            if mat.get("name") is not None:
                 continue
             name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
             while name in taken:

@@ -68,7 +68,7 @@ CORPUS = {
     ),
     "solidworks_cart_pole.urdf": Case(
         "cart_joint",
-        (f"3 {UNNAMED} (in link 'base_link', link 'cart_link', link 'pole_link') accepted",),
+        (),  # <material name="">: urdfdom takes it as it is (no note)
         effort=(0.0, 1000.0),
         velocity=(0.0, 100.0),
         lower=(-math.inf, -150.0),
@@ -77,7 +77,7 @@ CORPUS = {
     ),
     "solidworks_reaction_wheel.urdf": Case(
         "wheel_joint",
-        (f"3 {UNNAMED} (in link 'base_link', link 'pendulum_link', link 'wheel_link') accepted",),
+        (),  # <material name="">: urdfdom takes it as it is (no note)
         effort=(0.0, 1.0),
         velocity=(0.0, 100.0),
         upright=math.pi + ROUNDING_7,
@@ -341,3 +341,19 @@ def test_limits_are_read_through_a_default_namespace():
     assert robot.effort_limits[i] == 20.0 and robot.velocity_limits[i] == 5.0
     lo, hi = robot.position_limits()
     assert (lo[i], hi[i]) == (-1.0, 1.0)
+
+
+def test_empty_material_names_keep_their_colours(robots):
+    """SolidWorks' ``<material name="">``: urdfdom takes it as it is; each visual keeps its
+    own colour (no note, nothing renamed)."""
+    robot = robots["solidworks_reaction_wheel.urdf"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        visuals = robot.visual_model
+    colours = [tuple(map(float, o.meshColor)) for o in visuals.geometryObjects]
+    expected = [
+        (0.792156862745098, 0.819607843137255, 0.933333333333333, 1.0),
+        (0.250980392156863, 0.250980392156863, 0.250980392156863, 1.0),
+        (0.898039215686275, 0.917647058823529, 0.929411764705882, 1.0),
+    ]
+    np.testing.assert_allclose(colours, expected, atol=1e-7)  # urdfdom: single precision
