@@ -274,7 +274,8 @@ def _prolog(text: str) -> str:
     return text[: root.start()] if root else text
 
 
-def _parse_xml(text: str, source: str) -> ET.Element:
+def parse_xml(text: str, source: str) -> ET.Element:
+    """The root element of an XML text, or a URDFError naming the cause."""
     try:
         return ET.fromstring(text)
     except ET.ParseError as exc:
@@ -312,7 +313,7 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     notes: list[str] = []
     body = _DECLARATION.sub("", text.lstrip("\ufeff"), count=1)  # a BOM read as text, too
     entities = _check_entities(body, source)
-    root = _parse_xml(body, source)
+    root = parse_xml(body, source)
     _check_xacro(root, source)
     # the parse above expanded the entities; Pinocchio's parser reads no DTD (it would drop
     # an <inertial> whose values are entities): it is given the expanded document

@@ -1143,7 +1143,7 @@ class Robot:
         source = self.source or self.name
         reason = ""
         try:
-            text = _urdf.normalise(self._urdf_xml or "", source)[1]
+            text = self.model_xml or ""  # the document the model was built from
         except URDFError as exc:  # pragma: no cover - the text loaded once already
             reason, text = str(exc), ""
         for replace_all in (False, True) if text else ():
@@ -1174,6 +1174,22 @@ class Robot:
         """The URDF text the robot was built from, as read (decoded, before the changes
         listed in :attr:`load_notes`); ``None`` for :meth:`from_model`."""
         return self._urdf_xml
+
+    @property
+    def model_xml(self) -> str | None:
+        """The URDF document Pinocchio was given, the one the checks read: :attr:`urdf_xml`
+        with the changes listed in :attr:`load_notes` (XML entities expanded, a default
+        namespace removed, an undeclared ``world`` link added, unnamed materials named,
+        missing or placeholder limits opened). The model, the visuals and the joint limits
+        are all read from it; another consumer of the URDF (e.g. another simulator) should
+        read it too. ``None`` for :meth:`from_model`."""
+        if self._urdf_xml is None:
+            return None
+        text = self.__dict__.get("_model_xml")
+        if text is None:
+            text = _urdf.normalise(self._urdf_xml, self.source or self.name)[1]
+            self.__dict__["_model_xml"] = text
+        return cast(str, text)
 
     # ------------------------------------------------------------------ checks
     def _check_mass_matrix(self) -> None:
@@ -1222,10 +1238,8 @@ class Robot:
     def _read_urdf_limit(self, attribute: str) -> FloatArray:
         """``<limit attribute=...>`` of the URDF per coordinate (inf where none)."""
         out = np.full(self.n, np.inf)
-        try:  # the document Pinocchio was given (namespace removed, placeholders undeclared)
-            root = _urdf.normalise(cast(str, self._urdf_xml), self.source or self.name)[0]
-        except URDFError:  # pragma: no cover - parsed once already
-            return out
+        # the document Pinocchio was given (namespace removed, placeholders undeclared)
+        root = _urdf.parse_xml(cast(str, self.model_xml), self.source or self.name)
         given: dict[str, float] = {}
         for joint in root.findall("joint"):
             lim = joint.find("limit")
@@ -1273,7 +1287,7 @@ class Robot:
         ``pin.Model`` pickles itself exactly (Pinocchio's serialization), so a robot whose
         model was edited after loading arrives as it is, not as its URDF says."""
         state = self.__dict__.copy()
-        for key in ("data", "_data0", "_urdf_limits"):
+        for key in ("data", "_data0", "_urdf_limits", "_model_xml"):
             state.pop(key, None)
         state["_visual_model"] = None
         state["springs"] = dict(self.springs)  # a mappingproxy does not pickle

@@ -134,3 +134,21 @@ def test_an_entity_bomb_is_refused_by_name():
     )
     with pytest.raises(URDFError, match="an entity bomb"):
         pp.Robot.from_urdf(text, ["j"])
+
+
+@pytest.mark.parametrize(
+    "name", ["entity_inertial.urdf", "drake_cart_pole.urdf", "namespace_default.urdf"]
+)
+def test_the_robot_exposes_the_one_document(name):
+    """``Robot.model_xml`` is the text Pinocchio was built from (the one the checks read):
+    entities expanded, no namespace, every change of the load notes made; ``urdf_xml``
+    stays the file as read."""
+    robot = pp.Robot.from_urdf(DATA / name, None if name != "drake_cart_pole.urdf" else ["x"])
+    info = _urdf.parse_urdf(robot.urdf_xml, str(DATA / name))
+    assert robot.model_xml == info.xml
+    assert robot.urdf_xml == (DATA / name).read_text()
+    text = robot.model_xml
+    assert "<!DOCTYPE" not in text and "&" not in text and "xmlns=" not in text
+    model, _ = _urdf.build_model(text, name)
+    for j in range(model.njoints):
+        np.testing.assert_array_equal(model.inertias[j].matrix(), robot.model.inertias[j].matrix())
