@@ -357,3 +357,31 @@ def test_empty_material_names_keep_their_colours(robots):
         (0.898039215686275, 0.917647058823529, 0.929411764705882, 1.0),
     ]
     np.testing.assert_allclose(colours, expected, atol=1e-7)  # urdfdom: single precision
+
+
+@pytest.mark.parametrize("command", ["check", "tune", "simulate"])
+def test_every_loading_command_passes_the_option_on(monkeypatch, command):
+    """check, tune and simulate hand ``--inertia-check`` to the loader (the loader stops the
+    command here, before any work)."""
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def loader(urdf, actuated, inertia_check="error"):
+        seen.append(inertia_check)
+        raise Stop
+
+    monkeypatch.setattr(cli, "_load_robot", loader)
+    q_star = ["--q-star", "0", "0"]
+    extra = {
+        "check": [],
+        "tune": q_star,
+        "simulate": [*q_star, "--gains", "ke=1,ka=1,ku=2", "--out", "o"],
+    }
+    args = cli.build_parser().parse_args(
+        [command, "robot.urdf", "--inertia-check", "off", *extra[command]]
+    )
+    with pytest.raises(Stop):
+        args.func(args)
+    assert seen == ["off"]
