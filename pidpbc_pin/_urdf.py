@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import codecs
 import contextlib
+import inspect
 import math
 import os
 import re
@@ -118,6 +119,23 @@ _ROOT_START = re.compile(r"<robot\b")
 _ENTITY = re.compile(r"<!ENTITY\s+(%\s+)?([^\s>]+)\s+(SYSTEM|PUBLIC)?", re.S)
 _DECLARED_ENCODING = re.compile(rb"^\s*<\?xml\b[^>]*?\bencoding\s*=\s*[\"']([A-Za-z0-9._-]+)")
 _XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|anon)\b")
+
+
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+
+
+def caller_stacklevel() -> int:
+    """The ``stacklevel`` that makes a warning issued by the calling function point at the
+    first frame outside this package (the user's line, whichever constructor led here)."""
+    level = 1
+    frame = inspect.currentframe()
+    frame = frame.f_back if frame is not None else None  # the function about to warn
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(
+        _PACKAGE_DIR + os.sep
+    ):
+        level += 1
+        frame = frame.f_back
+    return level
 
 
 def _known(encoding: str) -> bool:
@@ -622,7 +640,7 @@ def check_inertial(
         warnings.warn(
             f"{problem}; loaded anyway because inertia_check='warn' ({source})",
             InertiaWarning,
-            stacklevel=4,  # check_inertial <- parse_urdf <- Robot.from_urdf <- caller
+            stacklevel=caller_stacklevel(),
         )
     return inl
 
@@ -766,7 +784,7 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         types[jname], parents[jname], children[jname] = jtype, plink, clink
     moved = {c for j, c in children.items() if types[j] != "fixed"}
     inertials: dict[str, Inertial | None] = {}
-    for lname, link in links.items():  # a loop, not a comprehension: the warnings' stacklevel
+    for lname, link in links.items():
         inertials[lname] = check_inertial(link, source, lname not in moved, notes, inertia_check)
     trans: list[str] = []
     for tr in root.findall("transmission"):

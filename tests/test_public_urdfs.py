@@ -385,3 +385,16 @@ def test_every_loading_command_passes_the_option_on(monkeypatch, command):
     with pytest.raises(Stop):
         args.func(args)
     assert seen == ["off"]
+
+
+def test_the_warning_points_at_the_caller_through_any_constructor():
+    """example-robot-data's Allegro hands break the triangle inequality (docs/catalog.md):
+    with the option they load, and through ``from_example_robot_data`` (one frame more than
+    ``from_urdf``) each InertiaWarning still names the caller's file."""
+    name = "allegro_right_hand"
+    with pytest.raises(URDFError, match='load it with inertia_check="warn"'):
+        pp.Robot.from_example_robot_data(name, ["joint_0.0"])
+    with pytest.warns(pp.InertiaWarning) as record:
+        robot = pp.Robot.from_example_robot_data(name, ["joint_0.0"], inertia_check="warn")
+    assert record and {w.filename for w in record} == {__file__}
+    assert len(robot.load_notes) >= len(record)
