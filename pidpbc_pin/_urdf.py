@@ -34,8 +34,9 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
 4. **Pinocchio** (:func:`build_model`): urdfdom prints its reasons on the C ``stderr``
    only; file descriptor 2 is redirected to a temporary file around the parse so they go
    into the exception (or into the notes when the model loads anyway). Its body inertias
-   are then compared with those the checks read (:func:`check_model_inertias`): an
-   ``<inertial>`` it could not parse is an error, never a silent other robot.
+   and joint placements are then compared with those the checks read
+   (:func:`check_model_inertias`, :func:`check_model_joints`): an ``<inertial>`` or a joint
+   it could not parse is an error, never a silent other robot.
 
 Visual geometry (:func:`visual_xml`): a mesh file that cannot be found is replaced by a box
 with the principal moments of the link's inertial (or a sphere for a point mass), with a
@@ -232,6 +233,7 @@ class UrdfInfo:
     xml: str  # normalised text, the one document Pinocchio is given
     notes: tuple[str, ...]
     inertials: dict[str, Inertial | None]  # every link's inertial as checked
+    joint_origins: dict[str, tuple[FloatArray, FloatArray]]  # every joint's (xyz, rpy)
 
 
 def _local(tag: str) -> tuple[str | None, str]:
@@ -779,9 +781,11 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
     types: dict[str, str] = {}
     parents: dict[str, str] = {}
     children: dict[str, str] = {}
+    origins: dict[str, tuple[FloatArray, FloatArray]] = {}
     for joint in root.findall("joint"):
         jname, jtype, plink, clink = _check_joint(joint, set(links), source)
         types[jname], parents[jname], children[jname] = jtype, plink, clink
+        origins[jname] = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
     moved = {c for j, c in children.items() if types[j] != "fixed"}
     inertials: dict[str, Inertial | None] = {}
     for lname, link in links.items():
@@ -800,6 +804,7 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         xml,
         tuple(notes),
         inertials,
+        origins,
     )
 
 
@@ -918,6 +923,52 @@ def check_model_inertias(
             source,
             joint=str(model.names[j]),
         )
+
+
+def check_model_joints(
+    model: pin.Model, info: UrdfInfo, messages: Sequence[str], source: str
+) -> None:
+    """Raise a URDFError unless Pinocchio placed every movable joint where the checks read
+    it: on the body its parent link belongs to, at that link's frame composed with the
+    joint's ``<origin>`` (to :data:`SAME_INERTIA_RTOL` of the largest translation, 1 m at
+    least, and of 1 in the rotation)."""
+    import pinocchio as pin
+
+    moving = [j for j, t in info.joint_types.items() if t != "fixed"]
+    if not moving:
+        return
+    lengths = [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()]
+    scale = max([1.0, *lengths])
+    said = "; ".join(messages) if messages else "no message"
+    for jname in moving:
+        plink = info.joint_parent[jname]
+        if not model.existJointName(jname) or not model.existFrame(plink, pin.FrameType.BODY):
+            raise URDFError(
+                f"Pinocchio's model has no joint {jname!r} on link {plink!r} although the file "
+                f"declares it (urdfdom: {said})",
+                source,
+                joint=jname,
+            )
+        jid = model.getJointId(jname)
+        frame = model.frames[model.getFrameId(plink, pin.FrameType.BODY)]
+        xyz, rpy = info.joint_origins[jname]
+        want = frame.placement * pin.SE3(rpy_matrix(rpy), xyz)
+        got = model.jointPlacements[jid]
+        same = (
+            model.parents[jid] == frame.parentJoint
+            and np.max(np.abs(got.translation - want.translation)) <= SAME_INERTIA_RTOL * scale
+            and np.max(np.abs(got.rotation - want.rotation)) <= SAME_INERTIA_RTOL
+        )
+        if not same:
+            raise URDFError(
+                f"Pinocchio placed joint {jname!r} elsewhere than the file's checks read it: "
+                f"at {np.array2string(np.asarray(got.translation), precision=4)} on the body "
+                f"of joint {model.names[model.parents[jid]]!r} in Pinocchio's model, at "
+                f"{np.array2string(np.asarray(want.translation), precision=4)} on the body of "
+                f"joint {model.names[frame.parentJoint]!r} in the file (urdfdom: {said})",
+                source,
+                joint=jname,
+            )
 
 
 # ---------------------------------------------------------------------------- visuals

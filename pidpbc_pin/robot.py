@@ -549,6 +549,7 @@ class Robot:
                     raise ActuationError(f"joint {j!r} is fixed and cannot be actuated", movable)
         model, messages = _urdf.build_model(info.xml, source)
         _urdf.check_model_inertias(model, info.inertials, messages, source)
+        _urdf.check_model_joints(model, info, messages, source)
         if from_transmissions:
             order = joint_ids(model)
             actuated = sorted(actuated, key=lambda j: order.get(j, len(order)))

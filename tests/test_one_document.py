@@ -152,3 +152,38 @@ def test_the_robot_exposes_the_one_document(name):
     model, _ = _urdf.build_model(text, name)
     for j in range(model.njoints):
         np.testing.assert_array_equal(model.inertias[j].matrix(), robot.model.inertias[j].matrix())
+
+
+def test_a_joint_pinocchio_placed_elsewhere_is_an_error():
+    """The joints are compared too: a model built from a text whose pole joint sits 0.1 m
+    higher than the checked document says is refused, naming the joint and both places;
+    through a fixed cover link the composed placement matches."""
+    text = _plain_text().replace(
+        '<joint name="pole" type="continuous">',
+        '<joint name="pole" type="continuous"><origin xyz="0 0 0.2" rpy="0 0.1 0"/>',
+    )
+    info = _urdf.parse_urdf(text, "placed")
+    model, msgs = _urdf.build_model(info.xml, "placed")
+    _urdf.check_model_joints(model, info, msgs, "placed")
+    moved = info.xml.replace('xyz="0 0 0.2"', 'xyz="0 0 0.3"')
+    other, msgs = _urdf.build_model(moved, "placed")
+    with pytest.raises(
+        URDFError,
+        match=r"Pinocchio placed joint 'pole' elsewhere .* \[0.  0.  0.3\].*\[0.  0.  0.2\]",
+    ):
+        _urdf.check_model_joints(other, info, msgs, "placed")
+
+
+def test_joints_behind_fixed_links_are_placed_through_them():
+    text = _plain_text()
+    text = text.replace('<parent link="cart_link"/>', '<parent link="bracket"/>').replace(
+        "</robot>",
+        '<link name="bracket"/><joint name="bracket_mount" type="fixed">'
+        '<parent link="cart_link"/><child link="bracket"/><origin xyz="0.1 0 0.05" '
+        'rpy="0.3 0 0.2"/></joint></robot>',
+    )
+    info = _urdf.parse_urdf(text, "bracket")
+    model, msgs = _urdf.build_model(info.xml, "bracket")
+    _urdf.check_model_joints(model, info, msgs, "bracket")
+    assert np.allclose(model.jointPlacements[model.getJointId("pole")].translation, [0.1, 0, 0.05])
+    pp.Robot.from_urdf(text)
