@@ -523,8 +523,11 @@ class Robot:
 
         Raises:
             URDFError: missing or binary file, malformed XML, unexpanded xacro, non-physical
-                inertials, bad joint numbers, dangling links, joints outside the class, or
-                Pinocchio refusing the file (its own messages are in the error).
+                inertials, bad joint numbers, dangling links, joints outside the class,
+                external XML entities, Pinocchio refusing the file (its own messages are in
+                the error), or Pinocchio's model differing from the checked document (an
+                ``<inertial>`` or joint it could not parse: body inertias and joint
+                placements are compared).
             ActuationError: unknown, empty or complete actuated set, or not joint names.
             ConfigurationError: bad ``gravity``, ``springs`` or ``inertia_check``.
         """
