@@ -6,21 +6,37 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    (appendix F): a byte-order mark (UTF-8, UTF-16 LE/BE, UTF-32) wins, then the
    ``encoding`` of the XML declaration, then UTF-8. A file that is not text (NUL bytes, or
    bytes that are not valid in the declared encoding) is a :class:`URDFError`.
-2. **Normalisation** (:func:`normalise`): the XML declaration is dropped (Pinocchio gets
+2. **Normalisation** (:func:`normalise`): the file is parsed once, and that parse is the one
+   document both the checks and Pinocchio read. XML entities declared in a DOCTYPE are
+   expanded (Pinocchio's parser reads no DTD and would drop an ``<inertial>`` whose values
+   are entities), with a note; external entities (``SYSTEM``/``PUBLIC``) and entity bombs
+   are a :class:`URDFError`. The XML declaration is dropped (Pinocchio gets
    UTF-8 text), a default XML namespace (``<robot xmlns="...">``, as Drake writes) is
    removed from the element names, and a parent link named ``world`` that the file never
    declares (Drake's and others' convention) is added as an empty link, i.e. the fixed
-   world frame. Each change is recorded in a note (``Robot.load_notes``).
+   world frame. Details that play no part in the dynamics but that urdfdom refuses are
+   mended in the text handed to Pinocchio: a ``<material>`` without a name (Drake's models)
+   gets an internal one (:data:`UNNAMED_MATERIAL_PREFIX`); a
+   prismatic or revolute joint without ``<limit>`` is unbounded (a ``<limit>`` of
+   :data:`NO_LIMIT_TEXT` on every side is written); a negative ``effort`` or ``velocity``
+   (a placeholder some files use) is taken as undeclared, i.e. no limit. Each change is
+   recorded in a note (``Robot.load_notes``).
 3. **Validation**: unexpanded xacro, every inertial (finite numbers, positive mass for a
    body that carries inertia, a positive semi-definite tensor whose principal moments
    satisfy the triangle inequality, up to :data:`INERTIA_RTOL`), every joint (finite
-   origin, finite nonzero axis, numeric limits with lower <= upper, effort and velocity
-   >= 0), each a :class:`URDFError` naming the link or joint and the value. Links fixed to
-   their parent (sensor frames, covers) are merged into it by Pinocchio: a massless one is
-   accepted as it is, a non-physical tensor there is a note, not an error.
+   origin, finite nonzero axis, numeric limits with lower <= upper), each a
+   :class:`URDFError` naming the link or joint and the value. Links fixed to their parent
+   (sensor frames, covers) are merged into it by Pinocchio: a massless one is accepted as it
+   is, a non-physical tensor there is a note, not an error. On a moving link a non-physical
+   tensor is an error unless the caller passes ``inertia_check="warn"`` (an
+   :class:`InertiaWarning` and a note) or ``"off"`` (a note): planar models often give the
+   axes they never turn about numbers no rigid body has.
 4. **Pinocchio** (:func:`build_model`): urdfdom prints its reasons on the C ``stderr``
    only; file descriptor 2 is redirected to a temporary file around the parse so they go
-   into the exception (or into the notes when the model loads anyway).
+   into the exception (or into the notes when the model loads anyway). Its body inertias
+   and joint placements are then compared with those the checks read
+   (:func:`check_model_inertias`, :func:`check_model_joints`): an ``<inertial>`` or a joint
+   it could not parse is an error, never a silent other robot.
 
 Visual geometry (:func:`visual_xml`): a mesh file that cannot be found is replaced by a box
 with the principal moments of the link's inertial (or a sphere for a point mass), with a
@@ -31,6 +47,7 @@ from __future__ import annotations
 
 import codecs
 import contextlib
+import inspect
 import math
 import os
 import re
@@ -44,7 +61,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import MeshNotFoundWarning, URDFError, URDFFileNotFound
+from .errors import (
+    ConfigurationError,
+    InertiaWarning,
+    MeshNotFoundWarning,
+    URDFError,
+    URDFFileNotFound,
+)
 
 if TYPE_CHECKING:
     import pinocchio as pin
@@ -63,6 +86,21 @@ PRIMITIVE_DENSITY = 1000.0
 
 XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
 
+#: Prefix of the internal name given to a ``<material>`` without one (urdfdom needs a name;
+#: its colour is kept), followed by a counter.
+UNNAMED_MATERIAL_PREFIX = "pidpbc_unnamed_material_"
+
+#: The value written for "no limit" into the text handed to Pinocchio (the largest float64,
+#: Pinocchio's own default): a joint without ``<limit>``, a negative effort or velocity.
+NO_LIMIT_TEXT = repr(sys.float_info.max)
+
+#: Values of the ``inertia_check`` option: what a non-physical inertia tensor on a moving
+#: link does (an error, an :class:`InertiaWarning` and a note, a note only).
+INERTIA_CHECKS = ("error", "warn", "off")
+
+#: Joint types whose ``<limit>`` urdfdom requires.
+_LIMITED_TYPES = ("prismatic", "revolute")
+
 _SUPPORTED_TYPES = {"revolute", "continuous", "prismatic", "fixed"}
 _OUTSIDE_TYPES = {
     "floating": "a floating joint has 6 DOF (a free-flying base)",
@@ -77,8 +115,28 @@ _BOMS = (
     (codecs.BOM_UTF16_BE, "utf-16-be"),
 )
 _DECLARATION = re.compile(r"^\s*<\?xml\b[^>]*\?>", re.S)
+_DOCTYPE = re.compile(r"<!DOCTYPE\b", re.I)
+_ROOT_START = re.compile(r"<robot\b")
+_ENTITY = re.compile(r"<!ENTITY\s+(%\s+)?([^\s>]+)\s+(SYSTEM|PUBLIC)?", re.S)
 _DECLARED_ENCODING = re.compile(rb"^\s*<\?xml\b[^>]*?\bencoding\s*=\s*[\"']([A-Za-z0-9._-]+)")
 _XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|anon)\b")
+
+
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+
+
+def caller_stacklevel() -> int:
+    """The ``stacklevel`` that makes a warning issued by the calling function point at the
+    first frame outside this package (the user's line, whichever constructor led here)."""
+    level = 1
+    frame = inspect.currentframe()
+    frame = frame.f_back if frame is not None else None  # the function about to warn
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(
+        _PACKAGE_DIR + os.sep
+    ):
+        level += 1
+        frame = frame.f_back
+    return level
 
 
 def _known(encoding: str) -> bool:
@@ -172,8 +230,10 @@ class UrdfInfo:
     joint_parent: dict[str, str]
     joint_child: dict[str, str]
     transmission_joints: tuple[str, ...]
-    xml: str  # normalised text
+    xml: str  # normalised text, the one document Pinocchio is given
     notes: tuple[str, ...]
+    inertials: dict[str, Inertial | None]  # every link's inertial as checked
+    joint_origins: dict[str, tuple[FloatArray, FloatArray]]  # every joint's (xyz, rpy)
 
 
 def _local(tag: str) -> tuple[str | None, str]:
@@ -209,7 +269,33 @@ def _check_xacro(root: ET.Element, source: str) -> None:
             )
 
 
-def _parse_xml(text: str, source: str) -> ET.Element:
+def _check_entities(text: str, source: str) -> list[str]:
+    """Names of the internal entities the DOCTYPE declares; external ones (SYSTEM, PUBLIC:
+    another file's content) are a URDFError. Only the prolog (before ``<robot``) is read."""
+    prolog = _prolog(text)
+    if not _DOCTYPE.search(prolog):
+        return []
+    names = []
+    for match in _ENTITY.finditer(prolog):
+        if match.group(3):
+            raise URDFError(
+                f"the DOCTYPE declares the external XML entity {match.group(2)!r} "
+                f"({match.group(3)}): another file's content, which is not read; write the "
+                "values into the URDF (or expand it with xacro)",
+                source,
+            )
+        names.append(("%" if match.group(1) else "") + match.group(2))
+    return names
+
+
+def _prolog(text: str) -> str:
+    """The text before the root element (where a DOCTYPE must stand)."""
+    root = _ROOT_START.search(text)
+    return text[: root.start()] if root else text
+
+
+def parse_xml(text: str, source: str) -> ET.Element:
+    """The root element of an XML text, or a URDFError naming the cause."""
     try:
         return ET.fromstring(text)
     except ET.ParseError as exc:
@@ -217,6 +303,12 @@ def _parse_xml(text: str, source: str) -> ET.Element:
             raise URDFError(
                 "the file uses <xacro:...> elements: it is a xacro template, not a URDF; run "
                 "xacro first (xacro in.urdf.xacro > out.urdf)",
+                source,
+            ) from exc
+        if "amplification" in str(exc):
+            raise URDFError(
+                f"the XML entities of the DOCTYPE expand far beyond the file's size (an entity "
+                f"bomb; the XML parser stopped: {exc}); write the values as plain numbers",
                 source,
             ) from exc
         raise URDFError(f"malformed XML: {exc}", source) from exc
@@ -240,9 +332,19 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     an undeclared ``world`` parent link added."""
     notes: list[str] = []
     body = _DECLARATION.sub("", text.lstrip("\ufeff"), count=1)  # a BOM read as text, too
-    root = _parse_xml(body, source)
+    entities = _check_entities(body, source)
+    root = parse_xml(body, source)
     _check_xacro(root, source)
-    changed = False
+    # the parse above expanded the entities; Pinocchio's parser reads no DTD (it would drop
+    # an <inertial> whose values are entities): it is given the expanded document
+    changed = bool(_DOCTYPE.search(_prolog(body)))
+    if entities:
+        notes.append(
+            "expanded the XML entities "
+            + ", ".join(repr(e) for e in entities)
+            + " declared in the DOCTYPE: Pinocchio is given the expanded document, the one "
+            "the checks read"
+        )
     ns = _strip_default_namespace(root)
     if ns is not None:
         changed = True
@@ -265,8 +367,108 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
             + ", ".join(repr(u) for u in users)
             + ' is not declared: added <link name="world"/>, the fixed world frame'
         )
+    changed = _name_materials(root, notes) or changed
+    changed = _open_limits(root, notes) or changed
     xml = ET.tostring(root, encoding="unicode") if changed else body
     return root, xml, notes
+
+
+def _name_materials(root: ET.Element, notes: list[str]) -> bool:
+    """Give every ``<material>`` without a ``name`` attribute an internal one, in place; a
+    note names the links. True when a name was given. An empty name (SolidWorks'
+    ``name=""``) is left as it is: urdfdom takes it, colour and all."""
+    taken = {m.get("name") for m in root.iter("material")}
+    count = given = 0
+    where: list[str] = []
+    for owner in [root, *root.findall("link")]:
+        materials = (
+            owner.findall("material")
+            if owner is root
+            else [m for v in owner.findall("visual") for m in v.findall("material")]
+        )
+        for mat in materials:
+            if mat.get("name") is not None:
+                continue
+            name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
+            while name in taken:
+                count += 1
+                name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
+            mat.set("name", name)
+            taken.add(name)
+            count += 1
+            given += 1
+            label = "the robot" if owner is root else f"link {owner.get('name', '?')!r}"
+            if label not in where:
+                where.append(label)
+    if not where:
+        return False
+    notes.append(
+        f"{given} <material> element(s) without a name (in " + ", ".join(where) + ") accepted: "
+        f"given internal names {UNNAMED_MATERIAL_PREFIX}N (colours kept); a material plays "
+        "no part in the dynamics"
+    )
+    return True
+
+
+def declared_limit(raw: str | None, key: str) -> float | None:
+    """The value of ``<limit key=raw>`` as the library reads it, or None when undeclared:
+    absent, not a number (validation reports those), NaN, or a negative ``effort`` or
+    ``velocity`` (a placeholder for "no limit")."""
+    if raw is None:
+        return None
+    try:
+        val = float(raw)
+    except ValueError:
+        return None
+    if math.isnan(val) or (key in ("effort", "velocity") and val < 0.0):
+        return None
+    return val
+
+
+def _open_limits(root: ET.Element, notes: list[str]) -> bool:
+    """A prismatic or revolute joint without ``<limit>`` gets one of :data:`NO_LIMIT_TEXT`
+    on every side (unbounded); a negative effort or velocity is replaced by
+    :data:`NO_LIMIT_TEXT` (undeclared). In place, a note each; True when anything changed."""
+    unbounded: list[str] = []
+    changed = False
+    for joint in root.findall("joint"):
+        jname = joint.get("name", "?")
+        limit = joint.find("limit")
+        if limit is None:
+            if joint.get("type") in _LIMITED_TYPES:
+                ET.SubElement(
+                    joint,
+                    "limit",
+                    {
+                        "lower": "-" + NO_LIMIT_TEXT,
+                        "upper": NO_LIMIT_TEXT,
+                        "effort": NO_LIMIT_TEXT,
+                        "velocity": NO_LIMIT_TEXT,
+                    },
+                )
+                unbounded.append(f"{jname!r} ({joint.get('type')})")
+            continue
+        for key in ("effort", "velocity"):
+            raw = limit.get(key)
+            if raw is None or declared_limit(raw, key) is not None:
+                continue
+            try:
+                negative = float(raw) < 0.0
+            except ValueError:
+                continue  # not a number: validation names it
+            if negative:
+                limit.set(key, NO_LIMIT_TEXT)
+                changed = True
+                notes.append(
+                    f"joint {jname!r} declares a negative {key} limit {raw!r}: taken as "
+                    f"undeclared (no {key} limit)"
+                )
+    if unbounded:
+        notes.append(
+            "joint(s) " + ", ".join(unbounded) + " declare no <limit>: taken as unbounded "
+            "(no position, effort or velocity limit)"
+        )
+    return changed or bool(unbounded)
 
 
 # ---------------------------------------------------------------------------- numbers
@@ -380,7 +582,11 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
 
 
 def check_inertial(
-    link: ET.Element, source: str, fixed: bool, notes: list[str] | None = None
+    link: ET.Element,
+    source: str,
+    fixed: bool,
+    notes: list[str] | None = None,
+    inertia_check: str = "error",
 ) -> Inertial | None:
     """Physical validation of a link's inertial (module docstring, step 3).
 
@@ -388,8 +594,11 @@ def check_inertial(
     the body it is fixed to. A massless one (a sensor frame) is accepted whatever its tensor;
     a tensor that is not physical there (real descriptions carry such rounding on tiny
     links) is reported in ``notes`` instead of refused, and the merged bodies are checked
-    through M(q) (``Robot._check_mass_matrix``). On a link moved by its own joint every
-    violation is a :class:`URDFError`.
+    through M(q) (``Robot._check_mass_matrix``). On a link moved by its own joint a
+    violation (a negative moment, mass 0 with inertia, a tensor that is not positive
+    semi-definite or breaks the triangle inequality) is what ``inertia_check`` says:
+    ``"error"`` a :class:`URDFError` whose message names the option, ``"warn"`` an
+    :class:`InertiaWarning` and a note, ``"off"`` a note. M(q) is checked either way.
     """
     name = link.get("name", "?")
     inl = read_inertial(link, source)
@@ -397,31 +606,55 @@ def check_inertial(
         return None
     tensor = inl.inertia
     diag = np.diag(tensor)
+    problem: str | None = None
     if np.min(diag) < 0.0 and not fixed:
-        raise URDFError(
+        problem = (
             f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
-            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical",
-            source,
-            link=name,
+            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical"
         )
-    if not np.any(tensor) or (inl.mass == 0.0 and fixed):
+    elif not np.any(tensor) or (inl.mass == 0.0 and fixed):
         return inl
-    if inl.mass == 0.0:
-        raise URDFError(
+    elif inl.mass == 0.0:
+        problem = (
             f"link {name!r} has mass 0 but a nonzero inertia tensor (ixx, iyy, izz = "
             f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): a body that carries inertia needs "
-            "a positive mass",
+            "a positive mass"
+        )
+    else:
+        problem = _tensor_problem(name, tensor)
+    if problem is None:
+        return inl
+    if fixed:
+        if notes is not None:
+            notes.append(f"{problem}; accepted because the link is fixed to its parent body")
+        return inl
+    if inertia_check == "error":
+        raise URDFError(
+            f"{problem}. If the file is known to carry this (a planar model whose unused "
+            'axes have placeholder moments), load it with inertia_check="warn" '
+            '(Robot.from_urdf(..., inertia_check="warn"), pidpbc ... --inertia-check warn)',
             source,
             link=name,
         )
-    problem = _tensor_problem(name, tensor)
-    if problem is None:
-        return inl
-    if not fixed:
-        raise URDFError(problem, source, link=name)
     if notes is not None:
-        notes.append(f"{problem}; accepted because the link is fixed to its parent body")
+        notes.append(f"{problem}; loaded anyway (inertia_check={inertia_check!r})")
+    if inertia_check == "warn":
+        warnings.warn(
+            f"{problem}; loaded anyway because inertia_check='warn' ({source})",
+            InertiaWarning,
+            stacklevel=caller_stacklevel(),
+        )
     return inl
+
+
+def check_inertia_option(inertia_check: object) -> str:
+    """``inertia_check`` as given, or a ConfigurationError naming the values allowed."""
+    if not isinstance(inertia_check, str) or inertia_check not in INERTIA_CHECKS:
+        raise ConfigurationError(
+            f"inertia_check must be one of {', '.join(repr(c) for c in INERTIA_CHECKS)}, "
+            f"got {inertia_check!r:.60}"
+        )
+    return inertia_check
 
 
 def _tensor_problem(name: str, tensor: FloatArray) -> str | None:
@@ -455,12 +688,6 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
         ) from exc
     if math.isnan(val):
         raise URDFError(f"joint {jname!r} has limit {key}={raw!r} (NaN)", source, joint=jname)
-    if key in ("effort", "velocity") and val < 0.0:
-        raise URDFError(
-            f"joint {jname!r} has a negative {key} limit {raw!r}; expected a value >= 0",
-            source,
-            joint=jname,
-        )
     return val
 
 
@@ -538,8 +765,10 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
     return jname, jtype, plink, clink
 
 
-def parse_urdf(text: str, source: str) -> UrdfInfo:
-    """Normalise and validate the URDF before Pinocchio sees it, with errors naming the cause."""
+def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo:
+    """Normalise and validate the URDF before Pinocchio sees it, with errors naming the cause
+    (``inertia_check``: see :func:`check_inertial`)."""
+    inertia_check = check_inertia_option(inertia_check)
     root, xml, notes = normalise(text, source)
     links: dict[str, ET.Element] = {}
     for link in root.findall("link"):
@@ -552,19 +781,30 @@ def parse_urdf(text: str, source: str) -> UrdfInfo:
     types: dict[str, str] = {}
     parents: dict[str, str] = {}
     children: dict[str, str] = {}
+    origins: dict[str, tuple[FloatArray, FloatArray]] = {}
     for joint in root.findall("joint"):
         jname, jtype, plink, clink = _check_joint(joint, set(links), source)
         types[jname], parents[jname], children[jname] = jtype, plink, clink
+        origins[jname] = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
     moved = {c for j, c in children.items() if types[j] != "fixed"}
+    inertials: dict[str, Inertial | None] = {}
     for lname, link in links.items():
-        check_inertial(link, source, fixed=lname not in moved, notes=notes)
+        inertials[lname] = check_inertial(link, source, lname not in moved, notes, inertia_check)
     trans: list[str] = []
     for tr in root.findall("transmission"):
         for j in tr.findall("joint"):
             if j.get("name"):
                 trans.append(j.get("name"))  # type: ignore[arg-type]
     return UrdfInfo(
-        root.get("name", "robot"), types, parents, children, tuple(trans), xml, tuple(notes)
+        root.get("name", "robot"),
+        types,
+        parents,
+        children,
+        tuple(trans),
+        xml,
+        tuple(notes),
+        inertials,
+        origins,
     )
 
 
@@ -621,6 +861,114 @@ def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
         why = "; ".join(msgs) if msgs else str(error)
         raise URDFError(f"Pinocchio could not build the model: {why}", source) from error
     return model, msgs
+
+
+#: Relative tolerance of :func:`check_model_inertias`: the same numbers of the same text,
+#: moved through fixed-joint placements in float64, agree to ~1e-15.
+SAME_INERTIA_RTOL = 1e-9
+
+
+def check_model_inertias(
+    model: pin.Model,
+    inertials: dict[str, Inertial | None],
+    messages: Sequence[str],
+    source: str,
+) -> None:
+    """Raise a URDFError unless Pinocchio's body inertias are those the checks read.
+
+    Each link's inertial (mass m, centre of mass c, tensor R I R^T in the link frame) is
+    moved into the frame of the joint Pinocchio attaches the link to (fixed links are
+    merged) and summed per joint; every joint's spatial inertia (6, 6) must match
+    ``model.inertias`` to :data:`SAME_INERTIA_RTOL` of the largest entry. A mismatch means
+    Pinocchio read another robot (an ``<inertial>`` it could not parse and dropped): an
+    error naming the joint, the masses and urdfdom's messages, never a silent other robot.
+    """
+    import pinocchio as pin
+
+    expected = [pin.Inertia.Zero() for _ in range(model.njoints)]
+    links: dict[int, list[str]] = {j: [] for j in range(model.njoints)}
+    for lname, inl in inertials.items():
+        if inl is None or (inl.mass == 0.0 and not np.any(inl.inertia)):
+            continue
+        if not model.existFrame(lname, pin.FrameType.BODY):
+            raise URDFError(
+                f"Pinocchio's model has no body for link {lname!r}, which carries mass "
+                f"{inl.mass:g} kg in the file",
+                source,
+                link=lname,
+            )
+        frame = model.frames[model.getFrameId(lname, pin.FrameType.BODY)]
+        tensor = inl.rotation @ inl.inertia @ inl.rotation.T
+        body = pin.Inertia(inl.mass, inl.com, 0.5 * (tensor + tensor.T))
+        expected[frame.parentJoint] = expected[frame.parentJoint] + frame.placement.act(body)
+        links[frame.parentJoint].append(lname)
+    scale = max(
+        [float(np.max(np.abs(i.matrix()))) for i in expected]
+        + [float(np.max(np.abs(i.matrix()))) for i in model.inertias]
+        + [1e-300]
+    )
+    for j in range(model.njoints):
+        got, want = model.inertias[j], expected[j]
+        if np.max(np.abs(got.matrix() - want.matrix())) <= SAME_INERTIA_RTOL * scale:
+            continue
+        where = ", ".join(repr(n) for n in links[j]) or "none with an inertial"
+        said = "; ".join(messages) if messages else "no message"
+        raise URDFError(
+            f"Pinocchio read other inertial values than the file's checks for the body of "
+            f"joint {model.names[j]!r} (links {where}): mass {float(got.mass):.6g} kg, "
+            f"centre of mass {np.array2string(np.asarray(got.lever), precision=4)} in "
+            f"Pinocchio's model, mass {float(want.mass):.6g} kg, centre of mass "
+            f"{np.array2string(np.asarray(want.lever), precision=4)} in the file; it could "
+            f"not parse an <inertial> (urdfdom: {said}): write its values as plain numbers",
+            source,
+            joint=str(model.names[j]),
+        )
+
+
+def check_model_joints(
+    model: pin.Model, info: UrdfInfo, messages: Sequence[str], source: str
+) -> None:
+    """Raise a URDFError unless Pinocchio placed every movable joint where the checks read
+    it: on the body its parent link belongs to, at that link's frame composed with the
+    joint's ``<origin>`` (to :data:`SAME_INERTIA_RTOL` of the largest translation, 1 m at
+    least, and of 1 in the rotation)."""
+    import pinocchio as pin
+
+    moving = [j for j, t in info.joint_types.items() if t != "fixed"]
+    if not moving:
+        return
+    lengths = [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()]
+    scale = max([1.0, *lengths])
+    said = "; ".join(messages) if messages else "no message"
+    for jname in moving:
+        plink = info.joint_parent[jname]
+        if not model.existJointName(jname) or not model.existFrame(plink, pin.FrameType.BODY):
+            raise URDFError(
+                f"Pinocchio's model has no joint {jname!r} on link {plink!r} although the file "
+                f"declares it (urdfdom: {said})",
+                source,
+                joint=jname,
+            )
+        jid = model.getJointId(jname)
+        frame = model.frames[model.getFrameId(plink, pin.FrameType.BODY)]
+        xyz, rpy = info.joint_origins[jname]
+        want = frame.placement * pin.SE3(rpy_matrix(rpy), xyz)
+        got = model.jointPlacements[jid]
+        same = (
+            model.parents[jid] == frame.parentJoint
+            and np.max(np.abs(got.translation - want.translation)) <= SAME_INERTIA_RTOL * scale
+            and np.max(np.abs(got.rotation - want.rotation)) <= SAME_INERTIA_RTOL
+        )
+        if not same:
+            raise URDFError(
+                f"Pinocchio placed joint {jname!r} elsewhere than the file's checks read it: "
+                f"at {np.array2string(np.asarray(got.translation), precision=4)} on the body "
+                f"of joint {model.names[model.parents[jid]]!r} in Pinocchio's model, at "
+                f"{np.array2string(np.asarray(want.translation), precision=4)} on the body of "
+                f"joint {model.names[frame.parentJoint]!r} in the file (urdfdom: {said})",
+                source,
+                joint=jname,
+            )
 
 
 # ---------------------------------------------------------------------------- visuals
