@@ -412,15 +412,16 @@ def _name_materials(root: ET.Element, notes: list[str]) -> bool:
 
 def declared_limit(raw: str | None, key: str) -> float | None:
     """The value of ``<limit key=raw>`` as the library reads it, or None when undeclared:
-    absent, not a number (validation reports those), NaN, or a negative ``effort`` or
-    ``velocity`` (a placeholder for "no limit")."""
+    absent, not a number (validation reports those), NaN, or an ``effort`` or ``velocity``
+    that is negative or zero (placeholders for "no limit": CAD exporters write 0 where the
+    user set nothing, and no actuator or joint has a bound of 0)."""
     if raw is None:
         return None
     try:
         val = float(raw)
     except ValueError:
         return None
-    if math.isnan(val) or (key in ("effort", "velocity") and val < 0.0):
+    if math.isnan(val) or (key in ("effort", "velocity") and val <= 0.0):
         return None
     return val
 
@@ -453,7 +454,7 @@ def _open_limits(root: ET.Element, notes: list[str]) -> bool:
             if raw is None or declared_limit(raw, key) is not None:
                 continue
             try:
-                negative = float(raw) < 0.0
+                negative = float(raw) < 0.0  # a zero is undeclared too, without a note
             except ValueError:
                 continue  # not a number: validation names it
             if negative:

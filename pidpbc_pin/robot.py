@@ -1236,8 +1236,8 @@ class Robot:
                 cache[attribute] = self._read_urdf_limit(attribute)
             return cast("FloatArray", cache[attribute].copy())
         vals = self.from_tangent(np.asarray(from_model, dtype=float))
-        usable = np.isfinite(vals) & (np.abs(vals) < PINOCCHIO_NO_LIMIT)
-        return np.where(usable, np.abs(vals), np.inf)
+        usable = np.isfinite(vals) & (vals > 0.0) & (vals < PINOCCHIO_NO_LIMIT)
+        return np.where(usable, vals, np.inf)
 
     def _read_urdf_limit(self, attribute: str) -> FloatArray:
         """``<limit attribute=...>`` of the URDF per coordinate (inf where none)."""
@@ -1261,14 +1261,16 @@ class Robot:
     def effort_limits(self) -> FloatArray:
         """URDF ``<limit effort>`` per coordinate, (n,) in paper order [N] or [N m].
 
-        ``inf`` where the URDF gives none; unactuated joints often carry ``effort="0"``.
+        ``inf`` where the URDF gives none, and where it gives 0 or a negative value
+        (exporters' placeholders for "not set": unactuated joints often carry
+        ``effort="0"``, and a CAD export may write it on the actuated joint too).
         """
         return self._urdf_limit("effort", self.model.effortLimit)
 
     @property
     def velocity_limits(self) -> FloatArray:
         """URDF ``<limit velocity>`` per coordinate, (n,) in paper order [m/s] or [rad/s];
-        ``inf`` where the URDF gives none."""
+        ``inf`` where the URDF gives none, 0 or a negative value (placeholders)."""
         return self._urdf_limit("velocity", self.model.velocityLimit)
 
     @property

@@ -358,7 +358,7 @@ def test_velocity_limits_are_reported(ctrl, robot):
     xml = robot.urdf_xml.replace('velocity="100.0" lower="-1.0"', 'velocity="0.5" lower="-1.0"')
     plant = pp.Robot.from_urdf(xml, actuated=["cart"])
     np.testing.assert_array_equal(plant.velocity_limits, [100.0, 0.5])
-    np.testing.assert_array_equal(plant.effort_limits, [0.0, 1000.0])
+    np.testing.assert_array_equal(plant.effort_limits, [np.inf, 1000.0])
     # read from the URDF once: each call gets its own copy, and pickling drops the cache
     plant.velocity_limits[1] = 7.0
     np.testing.assert_array_equal(plant.velocity_limits, [100.0, 0.5])

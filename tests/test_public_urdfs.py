@@ -61,16 +61,16 @@ CORPUS = {
     "onshape_cart_pole.urdf": Case(
         "slider",
         (),
-        effort=(0.0, 1e10),  # placeholders read as written
-        velocity=(0.0, 1e10),
+        effort=(math.inf, 1e10),  # 0 is undeclared, 1e10 read as written
+        velocity=(math.inf, 1e10),
         upright=math.pi + ROUNDING_ONSHAPE,
         tol=TOL_ANGLE_CAD,
     ),
     "solidworks_cart_pole.urdf": Case(
         "cart_joint",
         (),  # <material name="">: urdfdom takes it as it is (no note)
-        effort=(0.0, 1000.0),
-        velocity=(0.0, 100.0),
+        effort=(math.inf, 1000.0),
+        velocity=(math.inf, 100.0),
         lower=(-math.inf, -150.0),
         upper=(math.inf, 150.0),
         upright=math.pi + ROUNDING_7,
@@ -78,8 +78,8 @@ CORPUS = {
     "solidworks_reaction_wheel.urdf": Case(
         "wheel_joint",
         (),  # <material name="">: urdfdom takes it as it is (no note)
-        effort=(0.0, 1.0),
-        velocity=(0.0, 100.0),
+        effort=(math.inf, 1.0),
+        velocity=(math.inf, 100.0),
         upright=math.pi + ROUNDING_7,
     ),
     "ocs2_planar_cart_pole.urdf": Case(
@@ -115,7 +115,7 @@ CORPUS = {
             "joint 'poleJoint' declares a negative velocity limit '-1': taken as undeclared "
             "(no velocity limit)",
         ),
-        effort=(0.0, 40.0),
+        effort=(math.inf, 40.0),
         velocity=(math.inf, 10.0),
         lower=(-3.14159, -2.0),
         upper=(3.14159, 2.0),
@@ -398,3 +398,19 @@ def test_the_warning_points_at_the_caller_through_any_constructor():
         robot = pp.Robot.from_example_robot_data(name, ["joint_0.0"], inertia_check="warn")
     assert record and {w.filename for w in record} == {__file__}
     assert len(robot.load_notes) >= len(record)
+
+
+def test_mujoco_builds_the_mended_document():
+    """MuJoCo is given the document Pinocchio was given (namespace removed, materials named,
+    the unbounded rail written out): the Drake cart-pole runs on both engines alike."""
+    pytest.importorskip("mujoco")
+    robot = pp.Robot.from_urdf(DATA / "drake_cart_pole.urdf", actuated=["x"])
+    lqr = pp.LQR(robot, [math.pi, 0.0])
+    q0 = [math.pi - 0.1, 0.0]
+    runs = [
+        pp.simulate(lqr, q0, t_final=1.0, control_period=1e-3, engine=engine)
+        for engine in ("mujoco", "pinocchio")
+    ]
+    assert all(tr.status == "success" for tr in runs)
+    # the same sampled law on the same steps: only the two dynamics codes' round-off differs
+    np.testing.assert_allclose(runs[0].q, runs[1].q, rtol=0, atol=1e-10)

@@ -189,7 +189,7 @@ def _drop_missing_meshes(root: ET.Element, dirs: tuple[str, ...]) -> list[tuple[
 def _prepare_urdf(robot: Robot, min_mass: float, min_inertia: float, limits: bool) -> _Prepared:
     """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
     (and without joint ranges unless ``limits``)."""
-    xml = robot.urdf_xml
+    xml = robot.model_xml
     if xml is None:
         raise URDFError(
             "this robot was not built from a URDF (Robot.urdf_xml is None): MuJoCo needs the "
