@@ -15,17 +15,40 @@ folder. Hence
 Paths are checked before anything is written: an empty path, a folder, a missing or
 unwritable folder each raise :class:`~pidpbc_pin.errors.ConfigurationError` naming the
 argument, the value given and what is accepted.
+
+Targets that are not regular files are written through, never replaced:
+
+- a symlink is resolved first (:func:`os.path.realpath`), and the temporary goes beside the
+  file it points to, which gets the new contents; the link stays a link;
+- an existing character or block device, FIFO or socket (``/dev/null``, a named pipe read by
+  another program) is opened and written directly: renaming over it would put a regular
+  file in its place. Such a write is not atomic (there is nothing to rename onto).
+
+A write killed with SIGKILL cannot remove its temporary. Every temporary is held under an
+exclusive :func:`fcntl.flock` while it is written, so the next write to the same target
+removes the siblings that match the library's own naming pattern exactly
+(:data:`TEMPORARY_PATTERN`), are regular files, are not locked by a live writer and were
+last modified more than :data:`STALE_AFTER` seconds ago. Nothing else in the folder is
+touched.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import re
+import stat
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from typing import IO, TYPE_CHECKING, Literal, TypeAlias, overload
 
 from .errors import ConfigurationError
+
+try:  # POSIX; elsewhere no temporary is locked and stale ones are not cleaned
+    import fcntl
+except ImportError:  # pragma: no cover - Windows
+    fcntl = None  # type: ignore[assignment]
 
 if TYPE_CHECKING:
     from numpy.lib.npyio import NpzFile
@@ -35,9 +58,104 @@ if TYPE_CHECKING:
 #: A file path as the writers and readers take it (anything else is refused at run time).
 StrPath: TypeAlias = "str | os.PathLike[str]"
 
-__all__ = ["atomic_path", "atomic_write", "check_output_path", "read_npz"]
+__all__ = [
+    "STALE_AFTER",
+    "TEMPORARY_PATTERN",
+    "atomic_path",
+    "atomic_write",
+    "check_output_path",
+    "clean_stale_temporaries",
+    "read_npz",
+]
 
 _MODES = ("w", "wb")
+
+#: Names of the temporaries beside a target ``<name>``: ``.<name>.<8 random characters>.tmp``
+#: (:func:`atomic_write`) or ``.<name>.<8 random characters>.tmp<suffix of name>``
+#: (:func:`atomic_path`), the random part as :func:`tempfile.mkstemp` draws it. ``{name}``
+#: and ``{suffix}`` are filled in escaped.
+TEMPORARY_PATTERN = r"\.{name}\.[a-z0-9_]{{8}}\.tmp(?:{suffix})?"
+
+#: A temporary left unlocked for this long [s] is stale: its writer is gone (a live writer
+#: holds its lock from creation; the delay covers the instant between creating and locking,
+#: and writers such as the CLI's that let another function replace the temporary by name).
+STALE_AFTER = 2.0
+
+
+def _temporary_name(base: str) -> re.Pattern[str]:
+    suffix = os.path.splitext(base)[1]
+    return re.compile(
+        TEMPORARY_PATTERN.format(name=re.escape(base), suffix=re.escape(suffix) if suffix else "")
+    )
+
+
+def clean_stale_temporaries(target: str, *, now: float | None = None) -> list[str]:
+    """Remove the temporaries a killed write to ``target`` left beside it.
+
+    A sibling is removed only when its name matches :data:`TEMPORARY_PATTERN` for
+    ``target``'s name exactly, it is a regular file (not followed if a link), no live
+    writer holds its lock, and it was last modified more than :data:`STALE_AFTER` seconds
+    before ``now`` (default: the current time). Errors (a folder that cannot be listed, a
+    file that vanished) are ignored: cleaning never stops a write.
+
+    Returns:
+        The paths removed.
+    """
+    if fcntl is None:  # pragma: no cover - Windows
+        return []
+    folder = os.path.dirname(os.path.abspath(target))
+    pattern = _temporary_name(os.path.basename(target))
+    now = time.time() if now is None else now
+    removed: list[str] = []
+    try:
+        names = [n for n in os.listdir(folder) if pattern.fullmatch(n)]
+    except OSError:
+        return removed
+    for name in names:
+        path = os.path.join(folder, name)
+        with contextlib.suppress(OSError):
+            st = os.lstat(path)
+            if not stat.S_ISREG(st.st_mode) or now - st.st_mtime <= STALE_AFTER:
+                continue
+            fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # OSError: a live writer
+                if os.fstat(fd).st_ino == os.lstat(path).st_ino:
+                    os.unlink(path)
+                    removed.append(path)
+            finally:
+                os.close(fd)
+    return removed
+
+
+def _locked_temporary(folder: str, prefix: str, suffix: str) -> tuple[int, str]:
+    """``mkstemp`` in ``folder``, the file locked (``flock``) and still at its name.
+
+    A cleaner that took the file for stale in the instant between its creation and the lock
+    has removed it; then a new one is made.
+    """
+    while True:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=prefix, suffix=suffix)
+        if fcntl is None:  # pragma: no cover - Windows
+            return fd, tmp
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            if os.fstat(fd).st_ino == os.stat(tmp).st_ino:
+                return fd, tmp
+        except OSError:
+            pass
+        os.close(fd)  # pragma: no cover - removed by a cleaner before it was locked
+
+
+def _resolved(target: str) -> tuple[str, bool]:
+    """(the path to write, whether to write it directly): symlinks resolved; an existing
+    target that is not a regular file (device, FIFO, socket) is written directly."""
+    real = os.path.realpath(target)
+    try:
+        mode = os.stat(real).st_mode
+    except OSError:
+        return real, False
+    return real, not stat.S_ISREG(mode)
 
 
 def _umask() -> int:
@@ -72,6 +190,9 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
     Raises:
         ConfigurationError: not a path, empty, an existing folder, or a folder that is
             missing (and not to be created), cannot be created, or is not writable.
+
+    A symlink is judged by the file it points to (its folder must be writable); an existing
+    device or FIFO only needs to be writable itself.
     """
     if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
         raise ConfigurationError(
@@ -87,7 +208,12 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
         raise ConfigurationError(f"{argument} contains a NUL character: {text!r}")
     if os.path.isdir(text):
         raise ConfigurationError(f"{argument} = {text!r} is a folder; give a file path")
-    parent = os.path.dirname(os.path.abspath(text))
+    real, direct = _resolved(text)
+    if direct:  # a device or a FIFO: written in place, its folder need not be writable
+        if not os.access(real, os.W_OK):
+            raise ConfigurationError(f"{argument} = {text!r} is not writable")
+        return text
+    parent = os.path.dirname(real)
     if not os.path.isdir(parent):
         if os.path.exists(parent):
             raise ConfigurationError(
@@ -180,18 +306,22 @@ def _atomic_write(
     if mode not in _MODES:
         raise ConfigurationError(f"mode must be one of {_MODES}, got {mode!r}")
     target = check_output_path(path, argument, create_parents=create_parents)
-    folder = os.path.dirname(os.path.abspath(target))
+    real, direct = _resolved(target)
+    if direct:
+        with _direct(real, mode, argument, encoding, newline) as g:
+            yield g
+        return
+    folder = os.path.dirname(real)
+    clean_stale_temporaries(real)
     try:
-        fd, tmp = tempfile.mkstemp(
-            dir=folder, prefix=f".{os.path.basename(target)}.", suffix=".tmp"
-        )
+        fd, tmp = _locked_temporary(folder, f".{os.path.basename(real)}.", ".tmp")
     except OSError as exc:
         raise ConfigurationError(
             f"{argument} = {target!r}: cannot create a file in {folder!r} ({exc.strerror or exc})"
         ) from exc
     f: IO[str] | IO[bytes] | None = None
     try:
-        os.chmod(tmp, _permissions(target))
+        os.chmod(tmp, _permissions(real))
         if mode == "wb":
             f = os.fdopen(fd, "wb")
         else:
@@ -200,7 +330,7 @@ def _atomic_write(
             yield f
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, target)
+            os.replace(tmp, real)  # still locked: no cleaner takes it meanwhile
     except BaseException:
         if f is None:  # the descriptor was never handed to a file object
             with contextlib.suppress(OSError):
@@ -211,11 +341,30 @@ def _atomic_write(
 
 
 @contextlib.contextmanager
+def _direct(
+    real: str, mode: str, argument: str, encoding: str | None, newline: str | None
+) -> Iterator[IO[str] | IO[bytes]]:
+    """Write straight into a device or FIFO (opened for writing, never replaced)."""
+    try:
+        if mode == "wb":
+            g: IO[str] | IO[bytes] = open(real, "wb")  # noqa: SIM115 - closed below
+        else:
+            g = open(real, "w", encoding=encoding, newline=newline)  # noqa: SIM115
+    except OSError as exc:
+        raise ConfigurationError(
+            f"{argument} = {real!r}: cannot open it for writing ({exc.strerror or exc})"
+        ) from exc
+    with g:
+        yield g
+
+
+@contextlib.contextmanager
 def atomic_path(
     path: StrPath, *, argument: str = "path", create_parents: bool = False
 ) -> Iterator[str]:
     """A temporary path beside ``path`` (same suffix) for writers that insist on a file name;
-    renamed onto ``path`` when the block succeeds, removed when it fails.
+    renamed onto ``path`` when the block succeeds, removed when it fails. A symlink is
+    resolved first; for a device or FIFO the target itself is given (no temporary).
 
     ::
 
@@ -223,24 +372,30 @@ def atomic_path(
             some_library.write(tmp)
     """
     target = check_output_path(path, argument, create_parents=create_parents)
-    folder = os.path.dirname(os.path.abspath(target))
-    base = os.path.basename(target)
+    real, direct = _resolved(target)
+    if direct:  # a device or a FIFO: the writer opens it by name itself
+        yield real
+        return
+    folder = os.path.dirname(real)
+    base = os.path.basename(real)
     suffix = os.path.splitext(base)[1]
+    clean_stale_temporaries(real)
     try:
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{base}.", suffix=f".tmp{suffix}")
+        fd, tmp = _locked_temporary(folder, f".{base}.", f".tmp{suffix}")
     except OSError as exc:
         raise ConfigurationError(
             f"{argument} = {target!r}: cannot create a file in {folder!r} ({exc.strerror or exc})"
         ) from exc
-    os.close(fd)
     try:
-        os.chmod(tmp, _permissions(target))
+        os.chmod(tmp, _permissions(real))
         yield tmp
-        os.replace(tmp, target)
+        os.replace(tmp, real)
     except BaseException:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
+    finally:
+        os.close(fd)  # the lock goes with it
 
 
 @contextlib.contextmanager
