@@ -28,6 +28,7 @@ __all__ = [
     "GainError",
     "JointLimitWarning",
     "MeshNotFoundWarning",
+    "MeshRefusedWarning",
     "MeshWarning",
     "MeshcatUnavailable",
     "ModelParameterError",
@@ -196,6 +197,36 @@ class SimulationError(PidPbcError, RuntimeError):
 class MeshNotFoundWarning(PidPbcWarning):
     """A visual mesh file could not be found or loaded; a primitive shape is drawn instead
     (a box with the link's principal moments of inertia, or a sphere)."""
+
+
+class MeshRefusedWarning(MeshNotFoundWarning):
+    """A mesh of the URDF, or a file a mesh names (a COLLADA image, an OBJ material, a
+    texture map), is not read: it lies outside the URDF's folder and the package
+    directories (a symlink leading out counts as outside), is not a regular file, is larger
+    than ``max_mesh_bytes``, is not an image (for a texture), or is named by a URL scheme
+    other than ``file://``. A refused mesh is drawn as a primitive, a refused texture or
+    material is left out (see :mod:`pidpbc_pin._meshes`).
+
+    Attributes:
+        kind: ``"mesh"``, ``"texture"`` or ``"material"``.
+        file: the file name as written in the URDF or the mesh.
+        owner: what names it (``"link 'pole'"``, ``"mesh 'm.dae' (link 'pole')"``).
+        reason: why it is refused.
+        instead: what is drawn instead.
+        source: the URDF.
+    """
+
+    def __init__(
+        self, kind: str, file: str, owner: str, reason: str, instead: str, source: str = ""
+    ) -> None:
+        self.kind = kind
+        self.file = file
+        self.owner = owner
+        self.reason = reason
+        self.instead = instead
+        self.source = source
+        where = f" ({source})" if source else ""
+        super().__init__(f"{kind} {file!r} of {owner} refused: {reason}; {instead}{where}")
 
 
 class TrajectoryFileError(ConfigurationError):

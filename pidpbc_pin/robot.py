@@ -31,6 +31,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import tempfile
 import types
 import warnings
 import xml.etree.ElementTree as ET
@@ -42,7 +43,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias, cast
 import numpy as np
 import pinocchio as pin
 
-from . import _urdf, validation
+from . import _meshes, _urdf, validation
 from ._urdf import INERTIA_RTOL
 from .errors import ActuationError, ConfigurationError, MeshNotFoundWarning, URDFError
 
@@ -309,6 +310,17 @@ def _check_models(model: object, visual_model: object) -> None:
         )
 
 
+def _mesh_cap(value: object) -> int:
+    """``max_mesh_bytes``: a positive whole number of bytes, or ``None`` for the default."""
+    if value is None:
+        return _meshes.MAX_MESH_BYTES
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ConfigurationError(
+            f"max_mesh_bytes must be a positive whole number of bytes or None, got {value!r}"
+        )
+    return int(value)
+
+
 def _optional_text(name: str, value: object) -> str | None:
     if value is None or isinstance(value, str):
         return value
@@ -376,6 +388,7 @@ class Robot:
         source: str | None = None,
         visual_model: pin.GeometryModel | None = None,
         load_notes: Sequence[str] = (),
+        max_mesh_bytes: int | None = None,
     ) -> None:
         _check_models(model, visual_model)
         # the robot owns its copy: setting gravity never changes the caller's model
@@ -386,6 +399,8 @@ class Robot:
         self._urdf_xml = _optional_text("urdf_xml", urdf_xml)
         self._package_dirs = _texts("package_dirs", package_dirs, paths=True)
         self._visual_model: pin.GeometryModel | None = visual_model
+        self._max_mesh_bytes = _mesh_cap(max_mesh_bytes)
+        self._mesh_folder: tempfile.TemporaryDirectory[str] | None = None
         #: What loading changed or reported (namespace removed, world link added,
         #: Pinocchio's messages...), in order.
         self.load_notes: tuple[str, ...] = _texts("load_notes", load_notes)
@@ -483,6 +498,7 @@ class Robot:
         springs: Mapping[str, SpringSpec] | None = None,
         package_dirs: Sequence[str | os.PathLike[str]] = (),
         name: str | None = None,
+        max_mesh_bytes: int | None = None,
     ) -> Robot:
         """Load a robot from a URDF file path or an XML string.
 
@@ -509,7 +525,13 @@ class Robot:
             springs: joint springs ``{joint: k}`` or ``{joint: (k, rest)}``, k in [N/m] or
                 [N m/rad].
             package_dirs: directories to resolve ``package://`` mesh URIs (visuals only).
+                Meshes and the files they name are read only from these folders and the
+                URDF file's own (a URDF given as a string has none: only these), see
+                :mod:`pidpbc_pin._meshes`.
             name: robot name (default: the URDF's).
+            max_mesh_bytes: largest mesh, material or texture file read [bytes]
+                (default :data:`pidpbc_pin._meshes.MAX_MESH_BYTES`, 64 MiB); a larger one
+                is refused before it is opened and drawn as a primitive.
 
         Raises:
             URDFError: missing or binary file, malformed XML, unexpanded xacro, non-physical
@@ -555,6 +577,7 @@ class Robot:
             name=name or info.robot_name,
             source=source,
             load_notes=notes,
+            max_mesh_bytes=max_mesh_bytes,
         )
 
     @classmethod
@@ -1112,7 +1135,13 @@ class Robot:
         A mesh file that cannot be found (``package://`` without the package directory,
         a relative path that is not there) is replaced by a primitive with the link's
         inertial: a solid box of the same principal moments, a sphere for a point mass,
-        with a :class:`MeshNotFoundWarning` naming the files. When Pinocchio cannot load
+        with a :class:`MeshNotFoundWarning` naming the files. Meshes are sandboxed
+        (:mod:`pidpbc_pin._meshes`): one outside the URDF's folder and the package
+        directories, larger than ``max_mesh_bytes`` or not a regular file is drawn as a
+        primitive too, and of the files a mesh names only images inside those folders are
+        kept, each refusal with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`; Pinocchio
+        and MeshCat read sanitised copies in a private temporary folder that lives as long
+        as the robot. When Pinocchio cannot load
         the visuals even so (an unreadable mesh), every mesh is replaced; a robot not built
         from a URDF (:meth:`from_model` without visuals) gets one primitive per body.
         """
@@ -1131,6 +1160,11 @@ class Robot:
             text = _urdf.normalise(self._urdf_xml or "", source)[1]
         except URDFError as exc:  # pragma: no cover - the text loaded once already
             reason, text = str(exc), ""
+        if text:
+            self._mesh_folder = _meshes.new_folder()
+            text = _meshes.sandbox_visuals(
+                text, dirs, self._mesh_folder.name, self._max_mesh_bytes, source
+            )
         for replace_all in (False, True) if text else ():
             xml = _urdf.visual_xml(text, dirs, source, replace_all=replace_all)
             try:
@@ -1261,6 +1295,7 @@ class Robot:
         for key in ("data", "_data0", "_urdf_limits"):
             state.pop(key, None)
         state["_visual_model"] = None
+        state["_mesh_folder"] = None
         state["springs"] = dict(self.springs)  # a mappingproxy does not pickle
         state["_read_only"] = _read_only_arrays(state)
         return state

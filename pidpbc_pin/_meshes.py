@@ -1,0 +1,351 @@
+"""The mesh sandbox: which files a URDF's visuals may read, and sanitised copies of them.
+
+A URDF names its visual meshes, and a mesh names further files: a COLLADA (``.dae``) its
+images (``<image><init_from>``), an OBJ its materials (``mtllib``), a material its texture
+maps (``map_Kd``, ``bump``...). Pinocchio's MeshCat visualiser base64-embeds every image a
+COLLADA names, wherever it is, in the page :func:`pidpbc_pin.viz.meshcat.save_html` writes:
+a URDF from elsewhere could copy any local file into a page meant to be shared. So every
+file is resolved and checked here before Pinocchio or MeshCat sees it:
+
+- **where**: a file is allowed only when its real path (symlinks resolved) lies inside one
+  of the *roots*: the package directories given (``Robot.from_urdf(...,
+  package_dirs=[...])``) and the folder of the URDF file itself. A URDF given as a string
+  has no folder: only the package directories count (not the working directory).
+  ``package://pkg/f`` is looked up as ``<root>/pkg/f``, a relative name as ``<root>/f``
+  (a mesh's own references relative to the mesh's folder), ``file://`` and absolute paths as
+  they are, ``ROS_PACKAGE_PATH`` too, but all of them only count when they end inside a root:
+  absolute paths, ``file://``, ``../`` or ``package://../`` that lead outside, or a symlink
+  that does, are refused. Other URL schemes (``http:``, ``data:``...) are refused.
+- **what**: only regular files (never a FIFO or a device), at most ``max_bytes`` each
+  (:data:`MAX_MESH_BYTES` unless given; the size is read with ``stat`` before any byte,
+  so a huge sparse file costs nothing), meshes of the formats :data:`MESH_FORMATS`, and as
+  textures only images recognised by their first bytes (:data:`IMAGE_MAGIC`: PNG, JPEG,
+  GIF, BMP), whatever their name says.
+- **how**: each allowed mesh is copied, with its allowed references, into a private
+  temporary folder, the references rewritten to the copies and the refused ones removed
+  (a COLLADA ``<image>``, an OBJ ``mtllib`` line, a material's map line); Pinocchio and
+  MeshCat read only that folder, so a file changed after the check changes nothing.
+
+A refused mesh is drawn as the primitive of its link's inertia (as a missing one is), a
+refused reference is left out (the mesh is drawn without that texture or material); each
+with a :class:`~pidpbc_pin.errors.MeshRefusedWarning` naming the file and the reason.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import stat
+import tempfile
+import urllib.parse
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+
+from . import _urdf
+from .errors import MeshRefusedWarning, URDFError
+
+__all__ = ["IMAGE_MAGIC", "MAX_MESH_BYTES", "MESH_FORMATS", "MeshSandbox", "sandbox_visuals"]
+
+#: Largest mesh, material or texture file read [bytes] (64 MiB), unless
+#: ``Robot.from_urdf(..., max_mesh_bytes=...)`` says otherwise. Checked with ``stat``
+#: before the file is opened.
+MAX_MESH_BYTES = 64 * 2**20
+
+#: Mesh file formats the sandbox hands on (by suffix, any case): the three MeshCat draws
+#: from the file (STL, COLLADA, OBJ) and PLY, which names no other file.
+MESH_FORMATS = (".stl", ".dae", ".obj", ".ply")
+
+#: First bytes of the image formats embedded as textures, and the suffix of their copies.
+IMAGE_MAGIC: dict[bytes, str] = {
+    b"\x89PNG\r\n\x1a\n": ".png",
+    b"\xff\xd8\xff": ".jpg",
+    b"GIF87a": ".gif",
+    b"GIF89a": ".gif",
+    b"BM": ".bmp",
+}
+
+#: Keywords of an OBJ material (``.mtl``) line that name a texture file (its last word).
+_MTL_MAPS = re.compile(r"^\s*(map_\w+|bump|disp|decal|refl|norm)\s", re.IGNORECASE)
+_SCHEME = re.compile(r"^([a-zA-Z][a-zA-Z0-9+.-]*):")
+
+
+class _Refused(Exception):
+    """Why a file is not allowed (the message of the warning)."""
+
+
+def _inside(real: str, roots: Sequence[str]) -> bool:
+    return any(os.path.commonpath([real, root]) == root for root in roots)
+
+
+class MeshSandbox:
+    """Resolves, checks and copies mesh files into a private folder.
+
+    Args:
+        roots: the folders files may come from (package directories, the URDF's folder).
+        folder: where the copies go (a fresh, private folder owned by the caller).
+        max_bytes: largest file read [bytes].
+        source: the URDF's file name or description, for the warnings.
+    """
+
+    def __init__(self, roots: Sequence[str], folder: str, max_bytes: int, source: str) -> None:
+        self.roots = [os.path.realpath(r) for r in roots if os.path.isdir(r)]
+        self.search = list(roots) + [
+            p for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p
+        ]
+        self.folder = folder
+        self.max_bytes = int(max_bytes)
+        self.source = source
+        self._copies: dict[str, str] = {}  # real path of a mesh -> its copy
+        self._count = 0
+
+    # ------------------------------------------------------------------ resolving
+    def _candidates(self, name: str, base: str | None) -> list[str]:
+        """Paths a reference may mean: meshes of the URDF (``base`` None) are looked up in
+        the roots (and ``ROS_PACKAGE_PATH``), a mesh's own references beside the mesh."""
+        name = name.strip()
+        if name.startswith("package://"):
+            rel = name[len("package://") :]
+            return [os.path.join(d, rel) for d in self.search]
+        if name.startswith("file://"):
+            name = urllib.parse.unquote(urllib.parse.urlsplit(name).path)
+        elif _SCHEME.match(name) and not re.match(r"^[a-zA-Z]:[\\/]", name):
+            raise _Refused(f"the URL scheme {_SCHEME.match(name).group(1)!r} is not read")  # type: ignore[union-attr]
+        if os.path.isabs(name):
+            return [name]
+        if base is not None:
+            return [os.path.join(base, urllib.parse.unquote(name))]
+        return [os.path.join(d, name) for d in self.search]
+
+    def resolve(self, name: str, base: str | None = None) -> str | None:
+        """The real path of the first allowed candidate of ``name``; ``None`` when no
+        candidate exists at all.
+
+        Raises:
+            _Refused: a candidate exists but none is allowed (outside the roots, not a
+                regular file, too large), or a URL scheme other than ``file://``.
+        """
+        found: list[str] = []
+        for cand in self._candidates(name, base):
+            if not os.path.lexists(cand):
+                continue
+            real = os.path.realpath(cand)
+            if not os.path.exists(real):  # a dangling link: nothing to read
+                continue
+            found.append(real)
+            if _inside(real, self.roots):
+                self._check_file(real)
+                return real
+        if not found:
+            return None
+        roots = ", ".join(self.roots) or "none: pass package_dirs=[...]"
+        raise _Refused(f"it resolves to {found[0]!r}, outside the allowed folders ({roots})")
+
+    def _check_file(self, real: str) -> os.stat_result:
+        st = os.stat(real)
+        if not stat.S_ISREG(st.st_mode):
+            raise _Refused(f"{real!r} is not a regular file")
+        if st.st_size > self.max_bytes:
+            raise _Refused(
+                f"{real!r} has {st.st_size} bytes, more than max_mesh_bytes = {self.max_bytes}"
+            )
+        return st
+
+    def _read(self, real: str) -> bytes:
+        """The file's bytes, at most ``max_bytes`` (it may have changed since the check)."""
+        try:
+            fd = os.open(real, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
+        except OSError as exc:
+            raise _Refused(f"{real!r} cannot be read ({exc.strerror or exc})") from exc
+        with os.fdopen(fd, "rb") as f:
+            st = os.fstat(f.fileno())
+            if not stat.S_ISREG(st.st_mode):
+                raise _Refused(f"{real!r} is not a regular file")
+            data = f.read(self.max_bytes + 1)
+        if len(data) > self.max_bytes:
+            raise _Refused(f"{real!r} has more than max_mesh_bytes = {self.max_bytes} bytes")
+        return data
+
+    def _new_dir(self) -> str:
+        path = os.path.join(self.folder, f"mesh{self._count:03d}")
+        self._count += 1
+        os.mkdir(path, 0o700)
+        return path
+
+    def warn(self, what: str, name: str, owner: str, reason: str, instead: str) -> None:
+        warnings.warn(
+            MeshRefusedWarning(what, name, owner, reason, instead, self.source),
+            stacklevel=5,
+        )
+
+    # ------------------------------------------------------------------ meshes
+    def mesh(self, name: str, link: str) -> str | None:
+        """The path of the sanitised copy of the URDF mesh ``name`` of ``link``.
+
+        Returns:
+            ``None`` when no such file exists anywhere (left to the missing-mesh path).
+
+        Raises:
+            _Refused: the mesh exists but is not allowed.
+        """
+        real = self.resolve(name)
+        if real is None:
+            return None
+        suffix = os.path.splitext(real)[1].lower()
+        if suffix not in MESH_FORMATS:
+            raise _Refused(
+                f"{real!r}: the format {suffix or '(no suffix)'!r} is not one of {MESH_FORMATS}"
+            )
+        if real in self._copies:
+            return self._copies[real]
+        data = self._read(real)
+        where = self._new_dir()
+        owner = f"mesh {name!r} (link {link!r})"
+        if suffix == ".dae":
+            data = self._collada(data, os.path.dirname(real), where, owner)
+        elif suffix == ".obj":
+            data = self._obj(data, os.path.dirname(real), where, owner)
+        copy = os.path.join(where, "mesh" + suffix)
+        with open(copy, "wb") as f:
+            f.write(data)
+        self._copies[real] = copy
+        return copy
+
+    def _texture(self, name: str, base: str, where: str, owner: str) -> str | None:
+        """The file name (in ``where``) of the copy of the image ``name``, or ``None``
+        (refused, with a warning)."""
+        try:
+            real = self.resolve(name, base)
+            if real is None:
+                raise _Refused("no such file")
+            data = self._read(real)
+            suffix = next((s for m, s in IMAGE_MAGIC.items() if data.startswith(m)), None)
+            if suffix is None:
+                raise _Refused(f"{real!r} is not a PNG, JPEG, GIF or BMP image")
+        except _Refused as exc:
+            self.warn("texture", name, owner, str(exc), "left out")
+            return None
+        copy = f"texture{len(os.listdir(where)):03d}{suffix}"
+        with open(os.path.join(where, copy), "wb") as f:
+            f.write(data)
+        return copy
+
+    def _collada(self, data: bytes, base: str, where: str, owner: str) -> bytes:
+        """The COLLADA text with each ``<image>`` file copied or the image removed."""
+        try:
+            root = ET.fromstring(data)
+        except ET.ParseError as exc:
+            raise _Refused(f"not a readable COLLADA document ({exc})") from exc
+        namespace = root.tag[1:].split("}")[0] if root.tag.startswith("{") else None
+        parents = {child: parent for parent in root.iter() for child in parent}
+        for image in [e for e in root.iter() if _local(e.tag) == "image"]:
+            init = next((c for c in image if _local(c.tag) == "init_from"), None)
+            if init is None:
+                continue
+            ref = next((c for c in init if _local(c.tag) == "ref"), None)  # COLLADA 1.5
+            holder = ref if ref is not None else init
+            name = (holder.text or "").strip()
+            copy = self._texture(name, base, where, owner) if name else None
+            if copy is None:
+                parent = parents.get(image)
+                if parent is not None:
+                    parent.remove(image)
+            else:
+                holder.text = copy
+        if namespace is not None:  # written as the default namespace, as it came
+            prefix = "{" + namespace + "}"
+            for e in root.iter():
+                if isinstance(e.tag, str) and e.tag.startswith(prefix):
+                    e.tag = e.tag[len(prefix) :]
+            root.set("xmlns", namespace)
+        return ET.tostring(root, encoding="utf-8")
+
+    def _obj(self, data: bytes, base: str, where: str, owner: str) -> bytes:
+        """The OBJ text with each ``mtllib`` copied (and sanitised) or its line removed."""
+        lines = data.decode("latin-1").splitlines(keepends=True)
+        out: list[str] = []
+        for line in lines:
+            words = line.split(None, 1)
+            if not words or words[0] != "mtllib":
+                out.append(line)
+                continue
+            names = []
+            for name in line.split()[1:]:
+                copy = self._material(name, base, where, owner)
+                if copy is not None:
+                    names.append(copy)
+            if names:
+                out.append("mtllib " + " ".join(names) + "\n")
+        return "".join(out).encode("latin-1")
+
+    def _material(self, name: str, base: str, where: str, owner: str) -> str | None:
+        try:
+            real = self.resolve(name, base)
+            if real is None:
+                raise _Refused("no such file")
+            text = self._read(real).decode("latin-1")
+        except _Refused as exc:
+            self.warn("material", name, owner, str(exc), "left out")
+            return None
+        out: list[str] = []
+        for line in text.splitlines(keepends=True):
+            if not _MTL_MAPS.match(line):
+                out.append(line)
+                continue
+            head, _, image = line.rstrip("\r\n").rpartition(" ")
+            copy = self._texture(image, os.path.dirname(real), where, f"material {name!r}")
+            if copy is not None:
+                out.append(f"{head} {copy}\n")
+        copy = f"material{len(os.listdir(where)):03d}.mtl"
+        with open(os.path.join(where, copy), "w", encoding="latin-1") as f:
+            f.write("".join(out))
+        return copy
+
+
+def _local(tag: object) -> str:
+    return tag.rsplit("}", 1)[-1] if isinstance(tag, str) else ""
+
+
+def sandbox_visuals(
+    xml: str, roots: Sequence[str], folder: str, max_bytes: int, source: str
+) -> str:
+    """The URDF text with every visual mesh that exists replaced by its sanitised copy in
+    ``folder`` (an absolute path), or, when refused, by the primitive of its link's inertia,
+    with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`. Meshes that exist nowhere are
+    left as they are (:func:`pidpbc_pin._urdf.visual_xml` draws and reports them)."""
+    root = ET.fromstring(xml)
+    box = MeshSandbox(roots, folder, max_bytes, source)
+    changed = False
+    for link in root.findall("link"):
+        lname = link.get("name", "?")
+        for visual in link.findall("visual"):
+            geom = visual.find("geometry")
+            mesh = geom.find("mesh") if geom is not None else None
+            if geom is None or mesh is None:
+                continue
+            name = mesh.get("filename", "")
+            try:
+                copy = box.mesh(name, lname)
+            except (_Refused, OSError) as exc:
+                box.warn("mesh", name, f"link {lname!r}", str(exc), "drawn as a primitive")
+                try:
+                    inl = _urdf.read_inertial(link, source)
+                except URDFError:
+                    inl = None
+                # the primitive a missing mesh gets (the same function draws both)
+                origin, new_geom = _urdf._primitive_geometry_element(inl)  # noqa: SLF001
+                for old in visual.findall("origin") + [geom]:
+                    visual.remove(old)
+                visual.insert(0, new_geom)
+                visual.insert(0, origin)
+                changed = True
+                continue
+            if copy is not None:
+                mesh.set("filename", copy)
+                changed = True
+    return ET.tostring(root, encoding="unicode") if changed else xml
+
+
+def new_folder() -> tempfile.TemporaryDirectory[str]:
+    """A private temporary folder for the copies (removed with the object)."""
+    return tempfile.TemporaryDirectory(prefix="pidpbc-meshes-")
