@@ -25,6 +25,7 @@ PACKAGE = ROOT / "pidpbc_pin"
 #: Exceptions that never leave the module defining them: control-flow signals of the engine,
 #: caught where they are raised (each turns into a stopped Trajectory).
 INTERNAL_SIGNALS = {
+    "pidpbc_pin._meshes._Refused",
     "pidpbc_pin.simulation.closed_loop.NonFinite",
     "pidpbc_pin.simulation.mujoco._Stopped",
 }
