@@ -35,15 +35,21 @@ touched.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import re
 import stat
 import tempfile
 import time
+import zipfile
+import zlib
 from collections.abc import Callable, Iterator
 from typing import IO, TYPE_CHECKING, Literal, TypeAlias, overload
 
-from .errors import ConfigurationError
+import numpy as np
+from numpy.lib import format as npy_format
+
+from .errors import ConfigurationError, TrajectoryFileError
 
 try:  # POSIX; elsewhere no temporary is locked and stale ones are not cleaned
     import fcntl
@@ -53,16 +59,17 @@ except ImportError:  # pragma: no cover - Windows
 if TYPE_CHECKING:
     from numpy.lib.npyio import NpzFile
 
-    from .errors import TrajectoryFileError
-
 #: A file path as the writers and readers take it (anything else is refused at run time).
 StrPath: TypeAlias = "str | os.PathLike[str]"
 
 __all__ = [
+    "MAX_NPZ_BYTES",
+    "MAX_NPZ_MEMBERS",
     "STALE_AFTER",
     "TEMPORARY_PATTERN",
     "atomic_path",
     "atomic_write",
+    "check_npz_sizes",
     "check_output_path",
     "clean_stale_temporaries",
     "read_npz",
@@ -80,6 +87,16 @@ TEMPORARY_PATTERN = r"\.{name}\.[a-z0-9_]{{8}}\.tmp(?:{suffix})?"
 #: holds its lock from creation; the delay covers the instant between creating and locking,
 #: and writers such as the CLI's that let another function replace the temporary by name).
 STALE_AFTER = 2.0
+
+#: Largest total size [bytes] of the arrays an ``.npz`` may declare (1 GiB, about four
+#: million samples of a 4-DOF trajectory with every signal recorded), unless
+#: ``Trajectory.load_npz(..., max_bytes=...)`` says otherwise. Checked from the archive's
+#: directory and the ``.npy`` headers before any array is allocated, so a zip bomb (a few MB
+#: that inflate to gigabytes) or a header claiming 10^12 samples costs nothing.
+MAX_NPZ_BYTES = 2**30
+
+#: Most members an ``.npz`` may hold (a trajectory writes fewer than 30).
+MAX_NPZ_MEMBERS = 256
 
 
 def _temporary_name(base: str) -> re.Pattern[str]:
@@ -398,9 +415,91 @@ def atomic_path(
         os.close(fd)  # the lock goes with it
 
 
+def check_npz_sizes(path: str, max_bytes: int, fail: Callable[[str], TrajectoryFileError]) -> int:
+    """Check what an ``.npz`` archive declares before anything is loaded; returns the total
+    size [bytes] of its members once inflated.
+
+    From the zip directory (:class:`zipfile.ZipInfo`) and each ``.npy`` member's header
+    (:func:`numpy.lib.format.read_magic`, :func:`numpy.lib.format.read_array_header_1_0` /
+    ``_2_0``; only the first bytes of each member are inflated):
+
+    - at most :data:`MAX_NPZ_MEMBERS` members, each stored or deflated, the compressed sizes
+      within the file's size;
+    - the inflated sizes together at most ``max_bytes``;
+    - each array's declared size (its shape times its item size) exactly what its member
+      holds after the header: a header claiming more samples than the data is refused
+      before NumPy allocates it; no object (pickled) arrays.
+
+    Raises:
+        TrajectoryFileError: built by ``fail(reason)`` for the first violation.
+    """
+    size = os.path.getsize(path)
+    errors = (OSError, ValueError, EOFError, SyntaxError, zipfile.BadZipFile, zlib.error,
+              NotImplementedError, RuntimeError)  # fmt: skip
+    try:
+        archive = zipfile.ZipFile(path)
+    except errors as exc:
+        raise fail(f"not an .npz archive ({exc})") from exc
+    try:
+        with archive:
+            infos = archive.infolist()
+            if len(infos) > MAX_NPZ_MEMBERS:
+                raise fail(f"{len(infos)} members, more than the {MAX_NPZ_MEMBERS} accepted")
+            total = 0
+            for info in infos:
+                if info.compress_type not in (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED):
+                    raise fail(f"member {info.filename!r}: compression {info.compress_type}")
+                if info.compress_size > size:
+                    raise fail(
+                        f"member {info.filename!r} claims {info.compress_size} compressed "
+                        f"bytes in a file of {size}"
+                    )
+                total += info.file_size
+                if total > max_bytes:
+                    raise fail(
+                        f"its members inflate to {total} bytes or more, more than max_bytes = "
+                        f"{max_bytes} (a zip bomb, or pass a larger max_bytes)"
+                    )
+            for info in infos:
+                if info.filename.endswith(".npy"):
+                    with archive.open(info) as member:
+                        _check_npy_header(member, info, fail)
+    except TrajectoryFileError:
+        raise
+    except errors as exc:
+        raise fail(f"truncated or corrupt archive ({type(exc).__name__}: {exc})") from exc
+    return total
+
+
+def _check_npy_header(
+    member: IO[bytes], info: zipfile.ZipInfo, fail: Callable[[str], TrajectoryFileError]
+) -> None:
+    name = info.filename
+    version = npy_format.read_magic(member)
+    if version == (1, 0):
+        shape, _, dtype = npy_format.read_array_header_1_0(member)
+    elif version == (2, 0):
+        shape, _, dtype = npy_format.read_array_header_2_0(member)
+    else:
+        raise fail(f"member {name!r}: .npy format version {version} is not read")
+    if dtype.hasobject:
+        raise fail(f"it holds pickled Python objects, which are not loaded (member {name!r})")
+    declared = math.prod(shape) * dtype.itemsize
+    held = info.file_size - member.tell()
+    if declared != held:
+        raise fail(
+            f"member {name!r} declares shape {shape} of {dtype} ({declared} bytes) but holds "
+            f"{held} bytes of data"
+        )
+
+
 @contextlib.contextmanager
 def read_npz(
-    path: StrPath, argument: str = "path", *, required: tuple[str, ...] = ()
+    path: StrPath,
+    argument: str = "path",
+    *,
+    required: tuple[str, ...] = (),
+    max_bytes: int | None = None,
 ) -> Iterator[tuple[NpzFile, Callable[[str], TrajectoryFileError]]]:
     """Open an ``.npz`` archive for reading: ``(archive, fail)``, where ``fail(reason)``
     builds the :class:`~pidpbc_pin.errors.TrajectoryFileError` to raise.
@@ -408,20 +507,18 @@ def read_npz(
     A missing file, a file that is not a zip archive, a truncated or corrupt archive, one
     holding pickled objects, or one without the ``required`` members raises
     ``TrajectoryFileError`` naming the file and the reason (never ``BadZipFile``,
-    ``EOFError``, ``KeyError``...).
+    ``EOFError``, ``KeyError``, ``MemoryError``...). The sizes it declares are checked
+    first (:func:`check_npz_sizes`, at most ``max_bytes``, default :data:`MAX_NPZ_BYTES`).
     """
-    import zipfile
-    import zlib
-
-    import numpy as np
-
-    from .errors import TrajectoryFileError
-
     if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
         raise ConfigurationError(
             f"{argument} must be a file path (str or os.PathLike), got {type(path).__name__} "
             f"{path!r}"
         )
+    if max_bytes is None:
+        max_bytes = MAX_NPZ_BYTES
+    elif isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
+        raise ConfigurationError(f"max_bytes must be a positive int, got {max_bytes!r}")
     text = os.fspath(path)
 
     def fail(reason: str) -> TrajectoryFileError:
@@ -430,6 +527,10 @@ def read_npz(
     broken = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
     if not os.path.isfile(text):
         raise fail("no such file" if not os.path.exists(text) else "not a file")
+    with open(text, "rb") as f:
+        if f.read(6) == b"\x93NUMPY":
+            raise fail("a single .npy array, not an .npz archive")
+    check_npz_sizes(text, max_bytes, fail)
     try:
         archive = np.load(text, allow_pickle=False)
     except broken as exc:
@@ -444,6 +545,8 @@ def read_npz(
             )
         try:
             yield archive, fail
+        except MemoryError as exc:
+            raise fail(f"not enough memory to load it ({exc or 'MemoryError'})") from exc
         except broken as exc:
             if isinstance(exc, ValueError) and "allow_pickle" in str(exc):
                 raise fail("it holds pickled Python objects, which are not loaded") from exc

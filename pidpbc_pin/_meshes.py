@@ -35,17 +35,26 @@ from __future__ import annotations
 
 import os
 import re
+import shutil
 import stat
 import tempfile
 import urllib.parse
 import warnings
+import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 
 from . import _urdf
 from .errors import MeshRefusedWarning, URDFError
 
-__all__ = ["IMAGE_MAGIC", "MAX_MESH_BYTES", "MESH_FORMATS", "MeshSandbox", "sandbox_visuals"]
+__all__ = [
+    "IMAGE_MAGIC",
+    "MAX_MESH_BYTES",
+    "MESH_FORMATS",
+    "MeshFolder",
+    "MeshSandbox",
+    "sandbox_visuals",
+]
 
 #: Largest mesh, material or texture file read [bytes] (64 MiB), unless
 #: ``Robot.from_urdf(..., max_mesh_bytes=...)`` says otherwise. Checked with ``stat``
@@ -346,6 +355,23 @@ def sandbox_visuals(
     return ET.tostring(root, encoding="unicode") if changed else xml
 
 
-def new_folder() -> tempfile.TemporaryDirectory[str]:
+class MeshFolder:
+    """A private temporary folder (mode 0o700) for the copies, removed with the object
+    (or at the interpreter's exit), without a ``ResourceWarning``.
+
+    Attributes:
+        name: the folder's path.
+    """
+
+    def __init__(self) -> None:
+        self.name = tempfile.mkdtemp(prefix="pidpbc-meshes-")
+        self._remove = weakref.finalize(self, shutil.rmtree, self.name, ignore_errors=True)
+
+    def cleanup(self) -> None:
+        """Remove the folder now."""
+        self._remove()
+
+
+def new_folder() -> MeshFolder:
     """A private temporary folder for the copies (removed with the object)."""
-    return tempfile.TemporaryDirectory(prefix="pidpbc-meshes-")
+    return MeshFolder()

@@ -25,6 +25,7 @@ __all__ = [
     "ConfigurationError",
     "ControlUnavailable",
     "EquilibriumError",
+    "FrameBudgetWarning",
     "GainError",
     "JointLimitWarning",
     "MeshNotFoundWarning",
@@ -337,6 +338,11 @@ class NotSelfContained(PidPbcError, ValueError):
             f"the HTML animation is not self-contained: it references {shown}{more}; "
             "only data: URIs are allowed"
         )
+
+
+class FrameBudgetWarning(PidPbcWarning):
+    """An HTML animation plays faster than asked: the motion needed more keyframes than
+    the page's frame budget (``save_html(..., max_frames=...)``); the page says so too."""
 
 
 class JointLimitWarning(PidPbcWarning):

@@ -31,7 +31,6 @@ from __future__ import annotations
 import functools
 import math
 import os
-import tempfile
 import types
 import warnings
 import xml.etree.ElementTree as ET
@@ -400,7 +399,7 @@ class Robot:
         self._package_dirs = _texts("package_dirs", package_dirs, paths=True)
         self._visual_model: pin.GeometryModel | None = visual_model
         self._max_mesh_bytes = _mesh_cap(max_mesh_bytes)
-        self._mesh_folder: tempfile.TemporaryDirectory[str] | None = None
+        self._mesh_folder: _meshes.MeshFolder | None = None
         #: What loading changed or reported (namespace removed, world link added,
         #: Pinocchio's messages...), in order.
         self.load_notes: tuple[str, ...] = _texts("load_notes", load_notes)

@@ -482,16 +482,26 @@ class Trajectory:
             np.savez_compressed(f, **arrays, **meta)
 
     @classmethod
-    def load_npz(cls, path: str | os.PathLike[str]) -> Trajectory:
+    def load_npz(cls, path: str | os.PathLike[str], *, max_bytes: int | None = None) -> Trajectory:
         """Read a file written by :meth:`save_npz` (the controller is not stored: ``None``).
+
+        Args:
+            path: the ``.npz`` file.
+            max_bytes: largest total size [bytes] its arrays may declare (default
+                :data:`pidpbc_pin._files.MAX_NPZ_BYTES`, 1 GiB). The archive's directory and
+                each array's header are checked against it and against the sizes the file
+                holds before any array is allocated (a zip bomb or a header claiming more
+                samples than it holds is refused at once).
 
         Raises:
             TrajectoryFileError: the file is missing, not an ``.npz`` archive, truncated,
-                or an archive of something else (keys or shapes not those of a trajectory).
+                declares more than ``max_bytes`` or arrays larger than their data, needs
+                more memory than there is, or is an archive of something else (keys or
+                shapes not those of a trajectory).
         """
         from .._files import read_npz
 
-        with read_npz(path, "path", required=_NPZ_REQUIRED) as (f, fail):
+        with read_npz(path, "path", required=_NPZ_REQUIRED, max_bytes=max_bytes) as (f, fail):
             kw: dict[str, Any] = {n: (f[n] if n in f else None) for n in cls._ARRAYS}
             _check_npz_shapes(kw, fail)
             cp = float(f["control_period"])

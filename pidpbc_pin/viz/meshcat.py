@@ -14,6 +14,16 @@ collected in memory by a window object that keeps the scene tree the way the Mes
 does, then written out as HTML. :func:`play` needs a server (it starts one unless given a
 viewer) because a browser has to be connected to it.
 
+Pages are bounded whatever the run's length: at most :data:`MAX_FRAMES` keyframes
+(``max_frames=``); a longer run plays faster than ``rate`` asks, so that the whole motion
+fits, which the page states (its title bar and a line in its corner) and a
+:class:`~pidpbc_pin.errors.FrameBudgetWarning` reports. Each keyframe costs about
+:data:`BYTES_PER_KEY` bytes per visual geometry, so the page stays under about
+``viewer (0.9 MB) + meshes + MAX_FRAMES * geometries * BYTES_PER_KEY`` (5 MB for the
+cart-pendulum at the default budget). The page is written in slices of
+:data:`WRITE_CHUNK` characters, so Ctrl-C interrupts a write within a slice and leaves no
+partial file.
+
 The paper's example systems move in the x-z plane; the default camera looks along the +y axis
 (x to the right, z up) and is placed to frame the bounding box of the bodies over the whole
 motion (:func:`fit_camera`).
@@ -39,7 +49,13 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeAlias, TypedDict,
 
 import numpy as np
 
-from ..errors import ConfigurationError, MeshcatUnavailable, NotSelfContained, PidPbcError
+from ..errors import (
+    ConfigurationError,
+    FrameBudgetWarning,
+    MeshcatUnavailable,
+    NotSelfContained,
+    PidPbcError,
+)
 
 if TYPE_CHECKING:
     import types
@@ -68,6 +84,17 @@ __all__ = [
 
 #: Node under which the robot's geometry is placed in the viewer.
 ROOT_NODE = "pinocchio"
+
+#: Most keyframes a page holds (two minutes at 30 fps); a longer motion plays faster.
+MAX_FRAMES = 3600
+
+#: Measured size of one keyframe of one visual geometry in the page [bytes] (position and
+#: quaternion tracks, msgpack then base64): the page grows by about this much per frame
+#: and geometry.
+BYTES_PER_KEY = 200
+
+#: Characters written at a time by :func:`save_html` (Ctrl-C is seen between slices).
+WRITE_CHUNK = 1 << 20
 
 
 @contextlib.contextmanager
@@ -183,7 +210,7 @@ class _RecordingWindow:
         return scene + animations
 
     def get_scene(self) -> str:
-        return _page(self.commands())
+        return "".join(_page(self.commands()))
 
     def get_image(self) -> NoReturn:
         raise PidPbcError("capturing an image needs a browser connected to a live viewer")
@@ -217,10 +244,14 @@ function pidpbcCommand(b64) {
 """
 
 
-def _page(commands: Sequence[bytes], after: str = "", title: str = "MeshCat") -> str:
-    """A self-contained HTML page that replays ``commands`` in order, then runs ``after``."""
-    calls = "\n".join(f'pidpbcCommand("{base64.b64encode(c).decode("ascii")}");' for c in commands)
-    return f"""<!DOCTYPE html>
+def _page(
+    commands: Sequence[bytes], after: str = "", title: str = "MeshCat", note: str = ""
+) -> list[str]:
+    """A self-contained HTML page that replays ``commands`` in order, then runs ``after``,
+    as its parts: ``"".join`` of them is the page; the odd-numbered parts are the base64
+    commands (nothing in them is fetched), the even ones the rest (checked for URLs)."""
+    parts = [
+        f"""<!DOCTYPE html>
 <html>
 <head>
 <meta charset="utf-8">
@@ -228,22 +259,38 @@ def _page(commands: Sequence[bytes], after: str = "", title: str = "MeshCat") ->
 <style>
 body {{ margin: 0; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#pidpbc-note {{ position: fixed; left: 8px; bottom: 8px; font: 12px sans-serif;
+  color: #333; background: rgba(255, 255, 255, 0.7); padding: 2px 6px; }}
 </style>
 </head>
 <body>
 <div id="meshcat-pane"></div>
+{f'<div id="pidpbc-note">{_escape(note)}</div>' if note else ""}
 <script>
 {_viewer_js()}
 </script>
 <script>
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 {_DECODE_JS}
-{calls}
-{after}
+"""
+    ]
+    for c in commands:
+        parts[-1] += 'pidpbcCommand("'
+        parts.append(base64.b64encode(c).decode("ascii"))
+        parts.append('");\n')
+    parts[-1] += f"""{after}
 </script>
 </body>
 </html>
 """
+    return parts
+
+
+def _check_self_contained(parts: Sequence[str]) -> None:
+    """:class:`NotSelfContained` if the page's non-command parts would fetch anything."""
+    urls = external_urls("".join(parts[0::2]))
+    if urls:
+        raise NotSelfContained(urls)
 
 
 def _escape(text: str) -> str:
@@ -631,11 +678,64 @@ def static_html(
     grid: bool = False,
     title: str | None = None,
     robot: Robot | None = None,
+    max_frames: int = MAX_FRAMES,
 ) -> str:
     """The self-contained HTML page of :func:`save_html`, as a string."""
+    return "".join(
+        _page_parts(
+            traj_or_robot, q, t, fps, rate, camera, play, loop, start_time, grid, title, robot,
+            max_frames,
+        )
+    )  # fmt: skip
+
+
+def _frame_budget(
+    robot: Robot,
+    traj: TrajectoryLike | None,
+    q: ArrayLike | None,
+    t: ArrayLike | None,
+    fps: float,
+    rate: float,
+    max_frames: int,
+) -> tuple[FloatArray, FloatArray, float, str]:
+    """(frame times, frame configurations, playback rate, note): at most ``max_frames``
+    frames, the rate raised when the motion at ``rate`` would need more."""
+    if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)):
+        raise ConfigurationError(f"max_frames must be an int >= 2, got {max_frames!r}")
+    if max_frames < 2:
+        raise ConfigurationError(f"max_frames must be an int >= 2, got {max_frames!r}")
+    frame_t, frame_q = _samples(robot, traj, q, t, fps, rate)
+    if len(frame_q) <= max_frames:
+        return frame_t, frame_q, rate, ""
+    span = float(frame_t[-1] - frame_t[0])
+    fast = span * fps / (max_frames - 1)  # the motion in (max_frames - 1) / fps s of playback
+    frame_t, frame_q = _samples(robot, traj, q, t, fps, fast)
+    note = (
+        f"played at {fast:.4g}x real time (asked: {rate:.4g}x): {span:.6g} s of simulated "
+        f"time in {len(frame_q)} frames, the frame budget (max_frames = {max_frames})"
+    )
+    warnings.warn(FrameBudgetWarning(note), stacklevel=4)
+    return frame_t, frame_q, fast, note
+
+
+def _page_parts(
+    traj_or_robot: TrajectoryLike | Robot,
+    q: ArrayLike | None,
+    t: ArrayLike | None,
+    fps: float,
+    rate: float,
+    camera: CameraSpec,
+    play: bool,
+    loop: bool,
+    start_time: float | None,
+    grid: bool,
+    title: str | None,
+    robot: Robot | None,
+    max_frames: int,
+) -> list[str]:
     meshcat = _meshcat()
     robot, traj = _robot_of(traj_or_robot, robot)
-    frame_t, frame_q = _samples(robot, traj, q, t, fps, rate)
+    frame_t, frame_q, rate, note = _frame_budget(robot, traj, q, t, fps, rate, max_frames)
     view = _camera(robot, frame_q, camera)
     window = _RecordingWindow()
     vis = meshcat.Visualizer(window=window)
@@ -655,11 +755,12 @@ def static_html(
             seek = min(max((start - frame_t[0]) / rate, 0.0), duration)
             after = _seek_js(seek, bool(play))
     name = title or getattr(traj, "robot_name", None) or robot.name
-    html = _page(window.commands(), after=after, title=f"{name} - pidpbc_pin")
-    urls = external_urls(html)
-    if urls:
-        raise NotSelfContained(urls)
-    return html
+    label = f"{name} - pidpbc_pin" + (f" (played at {rate:.4g}x real time)" if note else "")
+    if note:
+        after += f"\n// pidpbc_pin: {note}"
+    parts = _page(window.commands(), after=after, title=label, note=note)
+    _check_self_contained(parts)
+    return parts
 
 
 def _seek_js(seconds: float, keep_playing: bool) -> str:
@@ -715,6 +816,7 @@ def save_html(
     grid: bool = False,
     title: str | None = None,
     robot: Robot | None = None,
+    max_frames: int = MAX_FRAMES,
 ) -> str:
     """Write a self-contained HTML animation of a trajectory (or a robot pose) to ``path``.
 
@@ -745,29 +847,29 @@ def save_html(
             default).
         title: page title; defaults to the robot name.
         robot: the Robot of a trajectory that has no ``controller`` (loaded from a file).
+        max_frames: most keyframes in the page (default :data:`MAX_FRAMES`); a motion that
+            would need more at ``rate`` plays faster, so that it fits, and the page says
+            so (with a :class:`~pidpbc_pin.errors.FrameBudgetWarning`). The page's size is
+            then bounded whatever the run's length (see the module's description).
 
     Returns:
         The path written, as a string.
+
+    Raises:
+        KeyboardInterrupt: Ctrl-C while the page is made or written (seen within a
+            :data:`WRITE_CHUNK` slice); no file is left at ``path`` (the old one stays).
     """
     from .._files import atomic_write, check_output_path
 
     path = check_output_path(path, "path", create_parents=True)  # checked before the work
-    html = static_html(
-        traj_or_robot,
-        q,
-        t=t,
-        fps=fps,
-        rate=rate,
-        camera=camera,
-        play=play,
-        loop=loop,
-        start_time=start_time,
-        grid=grid,
-        title=title,
-        robot=robot,
-    )
+    parts = _page_parts(
+        traj_or_robot, q, t, fps, rate, camera, play, loop, start_time, grid, title, robot,
+        max_frames,
+    )  # fmt: skip
     with atomic_write(path, "w", argument="path", create_parents=True) as f:
-        f.write(html)
+        for part in parts:
+            for i in range(0, len(part), WRITE_CHUNK):
+                f.write(part[i : i + WRITE_CHUNK])
     return path
 
 
