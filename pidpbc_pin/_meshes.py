@@ -43,9 +43,13 @@ import warnings
 import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from . import _urdf
 from .errors import MeshRefusedWarning, URDFError
+
+if TYPE_CHECKING:
+    import pinocchio as pin
 
 __all__ = [
     "IMAGE_MAGIC",
@@ -53,6 +57,7 @@ __all__ = [
     "MESH_FORMATS",
     "MeshFolder",
     "MeshSandbox",
+    "sandbox_geometry",
     "sandbox_visuals",
 ]
 
@@ -106,7 +111,6 @@ class MeshSandbox:
         self.max_bytes = int(max_bytes)
         self.source = source
         self._copies: dict[str, str] = {}  # real path of a mesh -> its copy
-        self._count = 0
 
     # ------------------------------------------------------------------ resolving
     def _candidates(self, name: str, base: str | None) -> list[str]:
@@ -143,14 +147,14 @@ class MeshSandbox:
                 continue
             found.append(real)
             if _inside(real, self.roots):
-                self._check_file(real)
+                self.check_file(real)
                 return real
         if not found:
             return None
         roots = ", ".join(self.roots) or "none: pass package_dirs=[...]"
         raise _Refused(f"it resolves to {found[0]!r}, outside the allowed folders ({roots})")
 
-    def _check_file(self, real: str) -> os.stat_result:
+    def check_file(self, real: str) -> os.stat_result:
         st = os.stat(real)
         if not stat.S_ISREG(st.st_mode):
             raise _Refused(f"{real!r} is not a regular file")
@@ -175,11 +179,9 @@ class MeshSandbox:
             raise _Refused(f"{real!r} has more than max_mesh_bytes = {self.max_bytes} bytes")
         return data
 
-    def _new_dir(self) -> str:
-        path = os.path.join(self.folder, f"mesh{self._count:03d}")
-        self._count += 1
-        os.mkdir(path, 0o700)
-        return path
+    def new_dir(self) -> str:
+        """A fresh sub-folder (mode 0o700) for one mesh and the files it names."""
+        return tempfile.mkdtemp(prefix="mesh", dir=self.folder)
 
     def warn(self, what: str, name: str, owner: str, reason: str, instead: str) -> None:
         warnings.warn(
@@ -205,11 +207,16 @@ class MeshSandbox:
             raise _Refused(
                 f"{real!r}: the format {suffix or '(no suffix)'!r} is not one of {MESH_FORMATS}"
             )
+        return self.copy(real, f"mesh {name!r} (link {link!r})")
+
+    def copy(self, real: str, owner: str) -> str:
+        """The path of the sanitised copy of the mesh file ``real`` (its references
+        resolved beside it, within the roots)."""
+        suffix = os.path.splitext(real)[1].lower()
         if real in self._copies:
             return self._copies[real]
         data = self._read(real)
-        where = self._new_dir()
-        owner = f"mesh {name!r} (link {link!r})"
+        where = self.new_dir()
         if suffix == ".dae":
             data = self._collada(data, os.path.dirname(real), where, owner)
         elif suffix == ".obj":
@@ -220,9 +227,9 @@ class MeshSandbox:
         self._copies[real] = copy
         return copy
 
-    def _texture(self, name: str, base: str, where: str, owner: str) -> str | None:
+    def texture(self, name: str, base: str | None, where: str, owner: str) -> str | None:
         """The file name (in ``where``) of the copy of the image ``name``, or ``None``
-        (refused, with a warning)."""
+        (refused, with a warning). ``base`` None: a reference of the URDF itself."""
         try:
             real = self.resolve(name, base)
             if real is None:
@@ -254,7 +261,7 @@ class MeshSandbox:
             ref = next((c for c in init if _local(c.tag) == "ref"), None)  # COLLADA 1.5
             holder = ref if ref is not None else init
             name = (holder.text or "").strip()
-            copy = self._texture(name, base, where, owner) if name else None
+            copy = self.texture(name, base, where, owner) if name else None
             if copy is None:
                 parent = parents.get(image)
                 if parent is not None:
@@ -302,7 +309,7 @@ class MeshSandbox:
                 out.append(line)
                 continue
             head, _, image = line.rstrip("\r\n").rpartition(" ")
-            copy = self._texture(image, os.path.dirname(real), where, f"material {name!r}")
+            copy = self.texture(image, os.path.dirname(real), where, f"material {name!r}")
             if copy is not None:
                 out.append(f"{head} {copy}\n")
         copy = f"material{len(os.listdir(where)):03d}.mtl"
@@ -352,7 +359,59 @@ def sandbox_visuals(
             if copy is not None:
                 mesh.set("filename", copy)
                 changed = True
+    changed = _urdf_textures(root, box) or changed
     return ET.tostring(root, encoding="unicode") if changed else xml
+
+
+def _urdf_textures(root: ET.Element, box: MeshSandbox) -> bool:
+    """Copy (or remove, with a warning) each ``<material><texture filename>`` of the URDF,
+    at the top level and in the visuals; whether anything changed."""
+    materials = root.findall("material") + root.findall("link/visual/material")
+    changed = False
+    for material in materials:
+        for texture in material.findall("texture"):
+            name = texture.get("filename", "")
+            owner = f"material {material.get('name', '?')!r}"
+            where = box.new_dir()
+            copy = box.texture(name, None, where, owner) if name else None
+            if copy is None:
+                material.remove(texture)
+            else:
+                texture.set("filename", os.path.join(where, copy))
+            changed = True
+    return changed
+
+
+def sandbox_geometry(
+    gmodel: pin.GeometryModel, roots: Sequence[str], folder: str, max_bytes: int, source: str
+) -> pin.GeometryModel:
+    """A copy of a visual ``pin.GeometryModel`` built by the caller (``Robot.from_model``,
+    a ``RobotWrapper``) whose mesh files MeshCat would read point to sanitised copies:
+    each mesh may stay where it is (the caller named it), but the files it names must lie
+    beside it or in ``roots``, and it must be a regular file of at most ``max_bytes``. A
+    refused one loses its file (MeshCat draws the loaded geometry itself, untextured),
+    with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`. A model without mesh files is
+    returned as it is."""
+
+    def read_by_meshcat(path: str) -> bool:
+        return bool(path) and os.path.splitext(path)[1].lower() in (".dae", ".obj", ".stl")
+
+    if not any(read_by_meshcat(obj.meshPath) for obj in gmodel.geometryObjects):
+        return gmodel  # primitives or loaded geometry only: nothing is read from a file
+    out = gmodel.copy()
+    for obj in out.geometryObjects:
+        path = obj.meshPath
+        if not read_by_meshcat(path):
+            continue
+        real = os.path.realpath(path)
+        box = MeshSandbox([*roots, os.path.dirname(real)], folder, max_bytes, source)
+        try:
+            box.check_file(real)
+            obj.meshPath = box.copy(real, f"geometry {obj.name!r}")
+        except (_Refused, OSError) as exc:
+            box.warn("mesh", path, f"geometry {obj.name!r}", str(exc), "drawn from its geometry")
+            obj.meshPath = ""
+    return out
 
 
 class MeshFolder:

@@ -1149,6 +1149,15 @@ class Robot:
                 self._visual_model = _urdf.primitive_geometry(self.model)
             else:
                 self._visual_model = self._load_visuals()
+        elif self._mesh_folder is None:  # given by the caller: the files it names are checked
+            self._mesh_folder = _meshes.new_folder()
+            self._visual_model = _meshes.sandbox_geometry(
+                self._visual_model,
+                self._package_dirs,
+                self._mesh_folder.name,
+                self._max_mesh_bytes,
+                self.source or self.name,
+            )
         return self._visual_model
 
     def _load_visuals(self) -> pin.GeometryModel:

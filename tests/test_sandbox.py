@@ -382,3 +382,58 @@ def test_the_cli_shows_the_refusals(tree, tmp_path):
 def test_image_magic_bytes():
     assert next(s for m, s in _meshes.IMAGE_MAGIC.items() if png(b"x").startswith(m)) == ".png"
     assert _meshes.MAX_MESH_BYTES == 64 * 2**20
+
+
+def test_urdf_material_textures_are_sandboxed(tree):
+    outside = tree["outside"]
+    xml = urdf({"inside": "meshes/part.stl", "out": "meshes/part.stl"})
+    xml = xml.replace(
+        '<link name="inside">',
+        '<material name="outer"><texture filename="../outside/secret.png"/></material>'
+        '<link name="inside">',
+    ).replace(
+        '<mesh filename="meshes/part.stl"/></geometry></visual></link><link name="out">',
+        '<mesh filename="meshes/part.stl"/></geometry><material name="inner">'
+        '<texture filename="meshes/tex.png"/></material></visual></link><link name="out">',
+    )
+    assert xml.count("<texture") == 2
+    path = tree["robot"] / "robot.urdf"
+    path.write_text(xml, encoding="utf-8")
+    robot, caught = _load(path)
+    refused = _refused(caught)
+    assert set(refused) == {"../outside/secret.png"}, [str(w.message) for w in caught]
+    assert refused["../outside/secret.png"].owner == "material 'outer'"
+    folder = Path(robot._mesh_folder.name).resolve()  # type: ignore[union-attr]
+    textures = [g.meshTexturePath for g in robot.visual_model.geometryObjects]
+    for texture in filter(None, textures):
+        assert Path(texture).resolve().is_relative_to(folder), texture
+    copies = [p.read_bytes() for p in folder.rglob("texture*")]
+    assert copies == [(tree["meshes"] / "tex.png").read_bytes()]
+    assert (outside / "secret.png").read_bytes() not in copies
+
+
+def test_a_geometry_model_given_by_the_caller_is_sandboxed_too(tree):
+    pytest.importorskip("meshcat")
+    import pinocchio as pin
+
+    from pidpbc_pin.viz import meshcat as viz_meshcat
+
+    path = tree["robot"] / "robot.urdf"
+    path.write_text(urdf({"textured": "meshes/textured.dae"}), "utf-8")
+    loaded = pp.Robot.from_urdf(path, actuated=["slide"])
+    gmodel = pin.buildGeomFromUrdf(
+        loaded.model, str(path), pin.GeometryType.VISUAL, package_dirs=[str(tree["robot"])]
+    )
+    (original,) = [g.meshPath for g in gmodel.geometryObjects]
+    robot = pp.Robot.from_model(loaded.model, ["slide"], visual_model=gmodel)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        html = viz_meshcat.static_html(robot)
+    refused = _refused(caught)
+    assert "../../outside/secret.png" in refused and "link_out.png" in refused
+    assert "tex.png" not in refused and "link_in.png" not in refused
+    assert gmodel.geometryObjects[0].meshPath == original  # the caller's model is unchanged
+    blobs = _blobs(html)
+    assert base64.b64encode((tree["meshes"] / "tex.png").read_bytes()) in blobs
+    assert base64.b64encode(SECRET) not in blobs
+    assert base64.b64encode((tree["outside"] / "secret.png").read_bytes()) not in blobs
