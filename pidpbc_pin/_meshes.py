@@ -33,6 +33,7 @@ with a :class:`~pidpbc_pin.errors.MeshRefusedWarning` naming the file and the re
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -247,27 +248,45 @@ class MeshSandbox:
         return copy
 
     def _collada(self, data: bytes, base: str, where: str, owner: str) -> bytes:
-        """The COLLADA text with each ``<image>`` file copied or the image removed."""
+        """The COLLADA text with each image file copied or its reference removed.
+
+        An image reference is any element whose tag contains ``init_from`` (the test
+        Pinocchio's loader applies) inside an ``<image>`` or a ``<library_images>``: its
+        text (or, in COLLADA 1.5, its ``<ref>``'s) names the file. An ``<init_from>`` of an
+        effect's ``<surface>`` names an image by id, not a file, and is kept.
+        """
         try:
             root = ET.fromstring(data)
         except ET.ParseError as exc:
             raise _Refused(f"not a readable COLLADA document ({exc})") from exc
         namespace = root.tag[1:].split("}")[0] if root.tag.startswith("{") else None
         parents = {child: parent for parent in root.iter() for child in parent}
-        for image in [e for e in root.iter() if _local(e.tag) == "image"]:
-            init = next((c for c in image if _local(c.tag) == "init_from"), None)
-            if init is None:
-                continue
+
+        def holds_images(e: ET.Element) -> bool:
+            node: ET.Element | None = parents.get(e)
+            while node is not None:
+                if _local(node.tag) in ("image", "library_images"):
+                    return True
+                node = parents.get(node)
+            return False
+
+        refs = [e for e in root.iter() if "init_from" in _local(e.tag) and holds_images(e)]
+        for init in refs:
             ref = next((c for c in init if _local(c.tag) == "ref"), None)  # COLLADA 1.5
             holder = ref if ref is not None else init
             name = (holder.text or "").strip()
             copy = self.texture(name, base, where, owner) if name else None
+            parent = parents[init]
             if copy is None:
-                parent = parents.get(image)
-                if parent is not None:
-                    parent.remove(image)
+                with contextlib.suppress(ValueError):  # already gone with an outer element
+                    parent.remove(init)
+                if _local(parent.tag) == "image" and parent in parents:
+                    with contextlib.suppress(ValueError):
+                        parents[parent].remove(parent)  # an image without its file
             else:
-                holder.text = copy
+                for child in list(init):
+                    init.remove(child)
+                init.text = copy
         if namespace is not None:  # written as the default namespace, as it came
             prefix = "{" + namespace + "}"
             for e in root.iter():

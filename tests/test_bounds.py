@@ -354,9 +354,10 @@ _UNDER_A_LIMIT = textwrap.dedent(
 )
 
 #: Address space [bytes] the fault cases run in: the interpreter with NumPy, Pinocchio and
-#: MeshCat loaded takes about 1.5 GB of it; what the faults asked for before (4.9 GB for the
-#: bomb, 3.6 GB for the sparse mesh, 1.4 GB for the long page) does not fit.
-ADDRESS_SPACE = 3 * 2**30
+#: MeshCat loaded, having run them all, peaks at about 0.6 GB of it; what the faults asked
+#: for before (8 GiB for the bomb, 3.6 GB for the sparse mesh, 1.4 GB resident for the page
+#: of the long run) does not fit.
+ADDRESS_SPACE = 2 * 2**30
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS as on Linux")

@@ -61,11 +61,14 @@ def stl() -> bytes:
     return out
 
 
-def collada(images: list[str]) -> str:
-    """A COLLADA 1.4 triangle whose ``library_images`` names ``images``."""
-    entries = "\n".join(
-        f'<image id="img{k}" name="img{k}"><init_from>{name}</init_from></image>'
-        for k, name in enumerate(images)
+def collada(images: list[str], extra: str = "") -> str:
+    """A COLLADA 1.4 triangle whose ``library_images`` names ``images`` (then ``extra``)."""
+    entries = (
+        "\n".join(
+            f'<image id="img{k}" name="img{k}"><init_from>{name}</init_from></image>'
+            for k, name in enumerate(images)
+        )
+        + extra
     )
     return f"""<?xml version="1.0" encoding="utf-8"?>
 <COLLADA xmlns="http://www.collada.org/2005/11/COLLADASchema" version="1.4.1">
@@ -150,7 +153,13 @@ def tree(tmp_path: Path) -> dict[str, Path]:
         "link_in.png",
         "http://example.com/x.png",
     ]
-    (meshes / "textured.dae").write_text(collada(images), encoding="utf-8")
+    extra = (  # every element whose tag holds "init_from" here is read by Pinocchio's loader
+        f"<foo><init_from>{outside / 'id_rsa'}</init_from></foo>"
+        f'<image id="two"><init_from>tex.png</init_from><init_from>{outside / "secret.png"}'
+        f"</init_from></image><my_init_from_x>{outside / 'id_rsa'}</my_init_from_x>"
+        f'<image id="v15"><init_from><ref>{outside / "secret.png"}</ref></init_from></image>'
+    )
+    (meshes / "textured.dae").write_text(collada(images, extra), encoding="utf-8")
     return {"robot": robot, "outside": outside, "meshes": meshes}
 
 
@@ -300,6 +309,7 @@ def test_collada_textures_outside_or_not_images_never_reach_the_page(tree, tmp_p
         "../../outside/secret.png",
         str(outside / "id_rsa"),
         (outside / "secret.png").as_uri(),
+        str(outside / "secret.png"),
         "link_out.png",
         "http://example.com/x.png",
     }, [str(w.message) for w in caught]
