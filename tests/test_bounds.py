@@ -353,11 +353,11 @@ _UNDER_A_LIMIT = textwrap.dedent(
     """
 )
 
-#: Address space [bytes] the fault cases run in: the interpreter with NumPy, Pinocchio and
-#: MeshCat loaded, having run them all, peaks at about 0.6 GB of it; what the faults asked
-#: for before (8 GiB for the bomb, 3.6 GB for the sparse mesh, 1.4 GB resident for the page
-#: of the long run) does not fit.
-ADDRESS_SPACE = 2 * 2**30
+#: Address space [bytes] the fault cases run in (1.5 GiB): the interpreter with NumPy,
+#: Pinocchio and MeshCat loaded, having run them all, peaks at about 0.6 GB of it; what the
+#: faults asked for before does not fit (8 GiB for the bomb, 3.6 GB for the sparse mesh;
+#: the page of the long run, 1.3 GB resident, ran into a MemoryError after 49 s).
+ADDRESS_SPACE = 3 * 2**29
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="RLIMIT_AS as on Linux")
