@@ -58,6 +58,7 @@ __all__ = [
     "MESH_FORMATS",
     "MeshFolder",
     "MeshSandbox",
+    "confine",
     "sandbox_geometry",
     "sandbox_visuals",
 ]
@@ -116,14 +117,28 @@ class MeshSandbox:
     # ------------------------------------------------------------------ resolving
     def _candidates(self, name: str, base: str | None) -> list[str]:
         """Paths a reference may mean: meshes of the URDF (``base`` None) are looked up in
-        the roots (and ``ROS_PACKAGE_PATH``), a mesh's own references beside the mesh."""
-        name = name.strip()
+        the roots (and ``ROS_PACKAGE_PATH``), a mesh's own references beside the mesh;
+        the name as written and without surrounding blanks, a ``file://`` URL decoded and
+        as written (every reading another loader might make)."""
+        out: list[str] = []
+        for variant in dict.fromkeys((name, name.strip())):
+            for cand in self._readings(variant, base):
+                if cand not in out:
+                    out.append(cand)
+        return out
+
+    def _readings(self, name: str, base: str | None) -> list[str]:
+        if name.startswith("file://"):
+            raw = name[len("file://") :]
+            decoded = urllib.parse.unquote(urllib.parse.urlsplit(name).path)
+            return [c for path in dict.fromkeys((decoded, raw)) for c in self._plain(path, base)]
+        return self._plain(name, base)
+
+    def _plain(self, name: str, base: str | None) -> list[str]:
         if name.startswith("package://"):
             rel = name[len("package://") :]
             return [os.path.join(d, rel) for d in self.search]
-        if name.startswith("file://"):
-            name = urllib.parse.unquote(urllib.parse.urlsplit(name).path)
-        elif _SCHEME.match(name) and not re.match(r"^[a-zA-Z]:[\\/]", name):
+        if _SCHEME.match(name) and not re.match(r"^[a-zA-Z]:[\\/]", name):
             raise _Refused(f"the URL scheme {_SCHEME.match(name).group(1)!r} is not read")  # type: ignore[union-attr]
         if os.path.isabs(name):
             return [name]
@@ -363,16 +378,7 @@ def sandbox_visuals(
                 copy = box.mesh(name, lname)
             except (_Refused, OSError) as exc:
                 box.warn("mesh", name, f"link {lname!r}", str(exc), "drawn as a primitive")
-                try:
-                    inl = _urdf.read_inertial(link, source)
-                except URDFError:
-                    inl = None
-                # the primitive a missing mesh gets (the same function draws both)
-                origin, new_geom = _urdf._primitive_geometry_element(inl)  # noqa: SLF001
-                for old in visual.findall("origin") + [geom]:
-                    visual.remove(old)
-                visual.insert(0, new_geom)
-                visual.insert(0, origin)
+                _to_primitive(link, visual, geom, source)
                 changed = True
                 continue
             if copy is not None:
@@ -380,6 +386,49 @@ def sandbox_visuals(
                 changed = True
     changed = _urdf_textures(root, box) or changed
     return ET.tostring(root, encoding="unicode") if changed else xml
+
+
+def confine(xml: str, folder: str, source: str) -> str:
+    """The URDF text with every visual mesh that does not name a copy in ``folder``
+    replaced by its link's primitive, with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`:
+    the last word before Pinocchio reads the text, whatever another resolver found."""
+    root = ET.fromstring(xml)
+    inside = os.path.realpath(folder)
+    changed = False
+    for link in root.findall("link"):
+        for visual in link.findall("visual"):
+            geom = visual.find("geometry")
+            mesh = geom.find("mesh") if geom is not None else None
+            if geom is None or mesh is None:
+                continue
+            name = mesh.get("filename", "")
+            if os.path.isabs(name) and _inside(os.path.realpath(name), [inside]):
+                continue
+            owner = f"link {link.get('name', '?')!r}"
+            warnings.warn(
+                MeshRefusedWarning(
+                    "mesh", name, owner, "not a file the sandbox checked",
+                    "drawn as a primitive", source,
+                ),
+                stacklevel=4,
+            )  # fmt: skip
+            _to_primitive(link, visual, geom, source)
+            changed = True
+    return ET.tostring(root, encoding="unicode") if changed else xml
+
+
+def _to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source: str) -> None:
+    """Replace a visual's geometry (and origin) by the primitive of its link's inertia."""
+    try:
+        inl = _urdf.read_inertial(link, source)
+    except URDFError:
+        inl = None
+    # the primitive a missing mesh gets (the same function draws both)
+    origin, new_geom = _urdf._primitive_geometry_element(inl)  # noqa: SLF001
+    for old in visual.findall("origin") + [geom]:
+        visual.remove(old)
+    visual.insert(0, new_geom)
+    visual.insert(0, origin)
 
 
 def _urdf_textures(root: ET.Element, box: MeshSandbox) -> bool:

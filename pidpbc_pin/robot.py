@@ -1175,6 +1175,8 @@ class Robot:
             )
         for replace_all in (False, True) if text else ():
             xml = _urdf.visual_xml(text, dirs, source, replace_all=replace_all)
+            if self._mesh_folder is not None:
+                xml = _meshes.confine(xml, self._mesh_folder.name, source)
             try:
                 with _urdf.captured_stderr():
                     return pin.buildGeomFromUrdfString(

@@ -447,3 +447,34 @@ def test_a_geometry_model_given_by_the_caller_is_sandboxed_too(tree):
     assert base64.b64encode((tree["meshes"] / "tex.png").read_bytes()) in blobs
     assert base64.b64encode(SECRET) not in blobs
     assert base64.b64encode((tree["outside"] / "secret.png").read_bytes()) not in blobs
+
+
+def test_every_reading_of_a_name_is_checked(tree):
+    """A ``file://`` URL read raw (``%20`` kept) or decoded, a name with blanks around it:
+    whichever reading finds a file outside, the mesh is refused."""
+    outside = tree["outside"]
+    (outside / "a%20b.stl").write_bytes(stl())  # found only by the raw reading
+    (outside / "c d.stl").write_bytes(stl())  # found only by the decoded one
+    meshes = {
+        "raw": "file://" + str(outside / "a%20b.stl"),
+        "decoded": (outside / "c d.stl").as_uri(),
+        "blank": "  " + str(outside / "outside.stl") + " ",
+    }
+    path = tree["robot"] / "robot.urdf"
+    path.write_text(urdf(meshes), encoding="utf-8")
+    robot, caught = _load(path)
+    assert set(_refused(caught)) == set(meshes.values()), [str(w.message) for w in caught]
+    assert set(_kinds(robot).values()) == {"primitive"}
+
+
+def test_confine_draws_any_mesh_not_copied_as_a_primitive(tmp_path):
+    copies = tmp_path / "copies"
+    (copies / "m").mkdir(parents=True)
+    xml = urdf({"a": str(tmp_path / "elsewhere.stl"), "b": "copies/m/mesh.stl"})
+    with pytest.warns(MeshRefusedWarning, match="not a file the sandbox checked") as caught:
+        out = _meshes.confine(xml, str(copies), "test")
+    assert len(caught) == 2 and "<mesh" not in out and out.count("<box") == 2
+    inside = urdf({"a": str(copies / "m" / "mesh.stl")})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert _meshes.confine(inside, str(copies), "test") == inside
