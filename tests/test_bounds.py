@@ -32,6 +32,11 @@ import pidpbc_pin as pp
 from pidpbc_pin import _files
 from pidpbc_pin.errors import ConfigurationError, FrameBudgetWarning, TrajectoryFileError
 
+try:
+    import resource
+except ImportError:  # pragma: no cover - Windows
+    resource = None  # type: ignore[assignment]
+
 ROOT = Path(__file__).resolve().parents[1]
 MiB = 2**20
 
@@ -136,12 +141,14 @@ def test_a_zip_bomb_is_refused_before_inflating(tmp_path):
     under the memory limit below."""
     path = tmp_path / "bomb.npz"
     size = zip_bomb(path, gib=1)
-    t0 = time.process_time()
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss if resource else 0
     message = rf"inflate to {size} bytes or more, more than max_bytes = {_files.MAX_NPZ_BYTES}"
     with pytest.raises(TrajectoryFileError, match=message + r" \(a zip bomb") as info:
         pp.Trajectory.load_npz(path)
     assert info.value.path == str(path)
-    assert time.process_time() - t0 < 5.0, "the archive was inflated"
+    if resource:  # kilobytes on Linux: the peak did not grow by the array's gigabyte
+        grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before
+        assert grown < 2**17, f"peak resident size grew by {grown} kB"
 
 
 def test_a_header_claiming_more_samples_than_it_holds_is_refused(tmp_path):
