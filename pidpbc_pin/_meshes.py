@@ -83,6 +83,8 @@ IMAGE_MAGIC: dict[bytes, str] = {
 
 #: Keywords of an OBJ material (``.mtl``) line that name a texture file (its last word).
 _MTL_MAPS = re.compile(r"^\s*(map_\w+|bump|disp|decal|refl|norm)\s", re.IGNORECASE)
+#: Open for reading without waiting (a FIFO swapped in after the check) or following a link.
+_READ_FLAGS = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0)
 _SCHEME = re.compile(r"^([a-zA-Z][a-zA-Z0-9+.-]*):")
 
 
@@ -183,7 +185,7 @@ class MeshSandbox:
     def _read(self, real: str) -> bytes:
         """The file's bytes, at most ``max_bytes`` (it may have changed since the check)."""
         try:
-            fd = os.open(real, os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW)
+            fd = os.open(real, _READ_FLAGS)
         except OSError as exc:
             raise _Refused(f"{real!r} cannot be read ({exc.strerror or exc})") from exc
         with os.fdopen(fd, "rb") as f:
