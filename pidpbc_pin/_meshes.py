@@ -173,6 +173,8 @@ class MeshSandbox:
         raise _Refused(f"it resolves to {found[0]!r}, outside the allowed folders ({roots})")
 
     def check_file(self, real: str) -> os.stat_result:
+        """``stat`` of ``real``, refused unless a regular file of at most ``max_bytes``
+        (nothing is opened: a huge sparse file costs one system call)."""
         st = os.stat(real)
         if not stat.S_ISREG(st.st_mode):
             raise _Refused(f"{real!r} is not a regular file")
