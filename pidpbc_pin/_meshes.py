@@ -428,7 +428,7 @@ def _to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source
     except URDFError:
         inl = None
     # the primitive a missing mesh gets (the same function draws both)
-    origin, new_geom = _urdf._primitive_geometry_element(inl)  # noqa: SLF001
+    origin, new_geom = _urdf.primitive_geometry_element(inl)
     for old in visual.findall("origin") + [geom]:
         visual.remove(old)
     visual.insert(0, new_geom)
@@ -506,3 +506,17 @@ class MeshFolder:
 def new_folder() -> MeshFolder:
     """A private temporary folder for the copies (removed with the object)."""
     return MeshFolder()
+
+
+def resolve_mesh(
+    name: str, roots: Sequence[str], max_bytes: int, source: str
+) -> tuple[str | None, str | None]:
+    """Where a URDF mesh reference may be read from, for a consumer that reads the file
+    itself (MuJoCo's compiler): ``(real path, None)`` for an allowed file (inside ``roots``,
+    symlinks resolved, a regular file of at most ``max_bytes``), ``(None, reason)`` for a
+    refused one, ``(None, None)`` when no candidate exists."""
+    box = MeshSandbox(roots, "", max_bytes, source)
+    try:
+        return box.resolve(name), None
+    except _Refused as exc:
+        return None, str(exc)

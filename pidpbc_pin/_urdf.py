@@ -1014,7 +1014,7 @@ def _matrix_rpy(R: FloatArray) -> FloatArray:
     return np.asarray(pin.rpy.matrixToRpy(R), dtype=float)
 
 
-def _primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Element]:
+def primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Element]:
     """(origin, geometry) elements of the primitive standing for a link's inertial."""
     if inl is None:
         kind, sizes, R, com, Rin = "sphere", np.array([0.01]), np.eye(3), np.zeros(3), np.eye(3)
@@ -1058,7 +1058,7 @@ def visual_xml(xml: str, dirs: Sequence[str], source: str, replace_all: bool = F
                 inl = read_inertial(link, source)
             except URDFError:
                 inl = None
-            origin, new_geom = _primitive_geometry_element(inl)
+            origin, new_geom = primitive_geometry_element(inl)
             for old in visual.findall("origin") + [geom]:
                 visual.remove(old)
             visual.insert(0, new_geom)

@@ -1218,6 +1218,12 @@ class Robot:
         return self._package_dirs
 
     @property
+    def max_mesh_bytes(self) -> int:
+        """Largest mesh, material or texture file read for this robot [bytes] (visuals and
+        MuJoCo's geometry alike); checked with ``stat`` before a file is opened."""
+        return int(self._max_mesh_bytes)
+
+    @property
     def urdf_xml(self) -> str | None:
         """The URDF text the robot was built from, as read (decoded, before the changes
         listed in :attr:`load_notes`); ``None`` for :meth:`from_model`."""

@@ -601,3 +601,26 @@ def test_simulate_mujoco_rejects_bad_arguments(cart):
         pp.simulate(c, Q0_CART, t_final=1.0, engine="mujoco")
     with pytest.raises(ConfigurationError, match="record_dissipation"):
         simulate_mujoco(c, Q0_CART, t_final=1.0, record_dissipation=True)
+
+
+def test_meshes_outside_the_robots_folders_are_not_read(tmp_path):
+    """MuJoCo's compiler reads mesh files itself: one outside the URDF's folder and
+    package_dirs (absolute, or a symlink leading out), or above max_mesh_bytes, is left out
+    with a warning saying why, as for the visuals."""
+    outside = tmp_path / "elsewhere"
+    outside.mkdir()
+    (outside / "cart.obj").write_text(_OBJ)
+    home = tmp_path / "robot"
+    home.mkdir()
+    (home / "link.obj").symlink_to(outside / "cart.obj")
+    for name in (str(outside / "cart.obj"), "link.obj"):
+        path = home / "cart_pole.urdf"
+        path.write_text(_with_mesh(name))
+        with pytest.warns(MeshWarning, match=r"refused: .*outside the allowed folders"):
+            plant = MujocoPlant(pp.Robot.from_urdf(str(path)))
+        assert plant.model.nmesh == 0 and plant.dropped_meshes == (("cart_link", name),)
+    (home / "big.obj").write_text(_OBJ)
+    path.write_text(_with_mesh("big.obj"))
+    robot = pp.Robot.from_urdf(str(path), max_mesh_bytes=10)
+    with pytest.warns(MeshWarning, match=r"refused: .*max_mesh_bytes = 10"):
+        assert MujocoPlant(robot).model.nmesh == 0

@@ -59,6 +59,7 @@ from typing import TYPE_CHECKING, Any, SupportsFloat, cast
 
 import numpy as np
 
+from .. import _meshes
 from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
 from .closed_loop import ClosedLoop, NonFinite, Stop
 from .sampled import _Ticker, _ticks
@@ -102,28 +103,7 @@ def _import_mujoco() -> types.ModuleType:
 class _Prepared:
     xml: str
     adjusted: tuple[tuple[str, float, float], ...]  # (link, added mass, added moment)
-    dropped: tuple[tuple[str, str], ...]  # (link, mesh file name)
-
-
-def _resolve_mesh(filename: str, dirs: tuple[str, ...]) -> str | None:
-    """Absolute path of a URDF mesh reference, or None when no such file exists."""
-    name = filename
-    if name.startswith("file://"):
-        name = name[len("file://") :]
-    candidates: list[str] = []
-    if name.startswith("package://"):
-        rest = name[len("package://") :]
-        tail = rest.split("/", 1)[1] if "/" in rest else rest
-        for d in dirs:
-            candidates += [os.path.join(d, rest), os.path.join(d, tail)]
-    elif os.path.isabs(name):
-        candidates.append(name)
-    else:
-        candidates += [os.path.join(d, name) for d in dirs]
-    for c in candidates:
-        if os.path.isfile(c):
-            return os.path.abspath(c)
-    return None
+    dropped: tuple[tuple[str, str, str], ...]  # (link, mesh file name, why)
 
 
 def _inertia_tensor(el: ET.Element) -> FloatArray:
@@ -168,8 +148,12 @@ def _floor_inertial(
     return dm, di
 
 
-def _drop_missing_meshes(root: ET.Element, dirs: tuple[str, ...]) -> list[tuple[str, str]]:
+def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tuple[str, str, str]]:
+    """Meshes resolved inside the robot's folders (:func:`pidpbc_pin._meshes.resolve_mesh`:
+    the URDF's folder and ``package_dirs``, at most ``robot.max_mesh_bytes``) get their
+    absolute path; the others are left out, as (link, file name, why)."""
     dropped = []
+    dirs = tuple(robot.package_dirs)
     for link in root.iter("link"):
         for kind in ("visual", "collision"):
             for elem in list(link.findall(kind)):
@@ -177,12 +161,17 @@ def _drop_missing_meshes(root: ET.Element, dirs: tuple[str, ...]) -> list[tuple[
                 if mesh is None:
                     continue
                 fname = mesh.get("filename", "")
-                path = _resolve_mesh(fname, dirs)
+                path, refused = _meshes.resolve_mesh(fname, dirs, robot.max_mesh_bytes, source)
                 if path is not None and os.path.splitext(path)[1].lower() in _MESH_FORMATS:
                     mesh.set("filename", path)
                     continue
+                why = (
+                    f"refused: {refused}"
+                    if refused
+                    else "not found or not a format MuJoCo reads (" + ", ".join(_MESH_FORMATS) + ")"
+                )
                 link.remove(elem)
-                dropped.append((link.get("name", "?"), fname))
+                dropped.append((link.get("name", "?"), fname, why))
     return dropped
 
 
@@ -211,7 +200,7 @@ def _prepare_urdf(robot: Robot, min_mass: float, min_inertia: float, limits: boo
             added = _floor_inertial(link, min_mass, min_inertia)
             if added is not None:
                 adjusted.append((name, *added))
-    dropped = _drop_missing_meshes(root, tuple(robot.package_dirs))
+    dropped = _drop_missing_meshes(root, robot, robot.source or robot.name)
     if not limits:  # unlimited joints, as Pinocchio's dynamics (and no MuJoCo range warnings)
         for lim in root.iter("limit"):
             lim.attrib.pop("lower", None)
@@ -289,16 +278,15 @@ class MujocoPlant:
         _positive(min_inertia, "min_inertia [kg m^2]")
         self.robot = robot
         prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia), joint_limits)
-        for link, fname in prepared.dropped:
+        for link, fname, why in prepared.dropped:
             warnings.warn(
-                f"link {link!r}: mesh {fname!r} not found or not a format MuJoCo reads "
-                f"({', '.join(_MESH_FORMATS)}); its geometry is left out of the MuJoCo model "
-                "(the dynamics do not depend on it)",
+                f"link {link!r}: mesh {fname!r} {why}; its geometry is left out of the MuJoCo "
+                "model (the dynamics do not depend on it)",
                 MeshWarning,
                 stacklevel=2,
             )
         self.adjusted_links = prepared.adjusted
-        self.dropped_meshes = prepared.dropped
+        self.dropped_meshes = tuple((link, fname) for link, fname, _ in prepared.dropped)
         self.model = m = _compile(mujoco, prepared, getattr(robot, "source", None))
         self._map_joints()
         m.opt.timestep = timestep
