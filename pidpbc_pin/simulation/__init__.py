@@ -25,12 +25,25 @@ from .protocol import (
     SupportsUncheckedControl,
     check_controller,
 )
-from .trajectory import DIAGNOSTICS, STATUSES, LimitReport, Trajectory
+from .trajectory import (
+    CONVERGENCE_Q_TOL,
+    CONVERGENCE_V_TOL,
+    DIAGNOSTICS,
+    SETTLE_FRACTION,
+    STATUSES,
+    Convergence,
+    LimitReport,
+    Trajectory,
+)
 
 __all__ = [
+    "CONVERGENCE_Q_TOL",
+    "CONVERGENCE_V_TOL",
     "DIAGNOSTICS",
+    "SETTLE_FRACTION",
     "STATUSES",
     "Controller",
+    "Convergence",
     "LimitReport",
     "SupportsAuxiliary",
     "SupportsDiagnostics",

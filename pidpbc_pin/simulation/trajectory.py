@@ -28,7 +28,17 @@ if TYPE_CHECKING:
     from ..protocols import FloatArray
     from .protocol import Controller
 
-__all__ = ["DIAGNOSTICS", "LAZY", "STATUSES", "LimitReport", "Trajectory"]
+__all__ = [
+    "CONVERGENCE_Q_TOL",
+    "CONVERGENCE_V_TOL",
+    "DIAGNOSTICS",
+    "LAZY",
+    "SETTLE_FRACTION",
+    "STATUSES",
+    "Convergence",
+    "LimitReport",
+    "Trajectory",
+]
 
 #: Possible values of :attr:`Trajectory.status`.
 STATUSES = ("success", "singular_gain", "diverged", "nan", "integration_failed")
@@ -37,6 +47,78 @@ STATUSES = ("success", "singular_gain", "diverged", "nan", "integration_failed")
 DIAGNOSTICS = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
 #: Fields a run evaluates on first access of any of them.
 LAZY = ("tau", "qdd") + DIAGNOSTICS
+
+#: Default tolerance of :meth:`Trajectory.is_converged` on the regulation error
+#: :math:`\max_i |q_i(t) - q^\star_i|` [rad] or [m]: the tolerance of
+#: :func:`~pidpbc_pin.basin_map` and of :func:`~pidpbc_pin.compare`'s nominal runs, about
+#: 0.06 deg on a joint angle and 1 mm on a cart.
+CONVERGENCE_Q_TOL = 1e-3
+#: Default tolerance of :meth:`Trajectory.is_converged` on the velocity
+#: :math:`\max_i |\dot q_i(t)|` [rad/s] or [m/s]: ten times :data:`CONVERGENCE_Q_TOL` per
+#: second, which an exponential decay :math:`e^{-\lambda t}` inside the position tolerance
+#: meets for any rate :math:`\lambda \le 10` 1/s.
+CONVERGENCE_V_TOL = 1e-2
+#: The final stretch over which a converged run stays within both tolerances: this fraction
+#: of the duration of its last constant-set-point segment (the last 10 %).
+SETTLE_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """Whether a run converged to its last set point (:meth:`Trajectory.convergence`).
+
+    A run **converged** when all of these hold:
+
+    - it reached ``t_final`` (``status == "success"``; a run that stopped never converged);
+    - over the final stretch ``[t_end - window, t_end]`` of its last constant-set-point
+      segment, every sample has :math:`\\max_i |q_i - q^\\star_i| \\le` ``q_tol`` (the
+      band is left for the last time before that stretch:
+      :meth:`Trajectory.settling_time` with ``absolute=q_tol``, measured on that segment) and
+      :math:`\\max_i |\\dot q_i| \\le` ``v_tol``; hence also at ``t_end``.
+
+    Attributes:
+        converged: the verdict (``None``: the set point is not finite, nothing to reach).
+        final_error: :math:`\\max_i |q_i(t_{end}) - q^\\star_i|` [rad]/[m].
+        final_velocity: :math:`\\max_i |\\dot q_i(t_{end})|` [rad/s]/[m/s].
+        q_tol, v_tol: the tolerances [rad]/[m], [rad/s]/[m/s].
+        window: length of the final stretch [s].
+        settled_at: time [s] after which the position stays within ``q_tol`` (``inf``: it
+            does not by ``t_end``; ``nan``: not measured).
+        status: the run's :attr:`Trajectory.status` (why it ended).
+    """
+
+    converged: bool | None
+    final_error: float
+    final_velocity: float
+    q_tol: float
+    v_tol: float
+    window: float
+    settled_at: float
+    status: str
+
+    def __bool__(self) -> bool:
+        return bool(self.converged)
+
+    @property
+    def reason(self) -> str:
+        """Why the verdict is what it is, one sentence."""
+        tol = f"(tolerance {self.q_tol:g} on |q - q*|, {self.v_tol:g} on |qdot|"
+        tol += f" over the last {self.window:.3g} s)"
+        err = f"final error {self.final_error:.3g}, final velocity {self.final_velocity:.3g} {tol}"
+        if self.converged:
+            return f"converged: {err}, within the band since t = {self.settled_at:.4g} s"
+        if self.converged is None:
+            return "no finite set point: convergence is undefined"
+        if self.status != "success":
+            return f"did not converge: the run stopped ({self.status}); {err}"
+        if self.final_error > self.q_tol:
+            return f"did not converge: {err}"
+        if self.final_velocity > self.v_tol:
+            return f"did not converge: still moving, {err}"
+        return f"did not converge: not settled over the final stretch, {err}"
+
+    def __str__(self) -> str:
+        return self.reason
 
 
 @dataclass(frozen=True)
@@ -264,7 +346,8 @@ class Trajectory:
     # ------------------------------------------------------------------ basics
     @property
     def success(self) -> bool:
-        """True when the run reached ``t_final`` without a stop event."""
+        """True when the run reached ``t_final`` without a stop event; it says nothing of
+        where the run ended (:attr:`converged` does)."""
         return self.status == "success"
 
     @property
@@ -281,8 +364,11 @@ class Trajectory:
         return int(self.t.shape[0])
 
     def __repr__(self) -> str:
+        verdict = self.convergence()
+        word = {True: "converged", False: "did not converge", None: "no set point"}
         return (
-            f"Trajectory({self.robot_name!r}, status={self.status!r}, N={len(self)}, "
+            f"Trajectory({self.robot_name!r}, status={self.status!r} "
+            f"({word[verdict.converged]}), N={len(self)}, "
             f"t=[{self.t[0]:.4g}, {self.t[-1]:.4g}] s, coordinates={list(self.coordinate_names)})"
         )
 
@@ -310,6 +396,77 @@ class Trajectory:
     def final_error(self) -> np.ndarray:
         """Regulation error at the last sample, :math:`q(t_{end}) - q^\\star(t_{end})` (n,)."""
         return self.q[-1] - self.q_star[-1]
+
+    @property
+    def converged(self) -> bool:
+        """True when the run converged to its last set point with the default tolerances
+        (:data:`CONVERGENCE_Q_TOL` on |q - q*|, :data:`CONVERGENCE_V_TOL` on |qdot|, over the
+        last :data:`SETTLE_FRACTION` of the last segment); see :meth:`convergence`.
+
+        Separate from :attr:`status` (why the run ended): a run that reached ``t_final``
+        (:attr:`success`) may not have converged; a run that stopped never did. False also
+        when the set point is not finite (:meth:`convergence` says ``None`` there).
+        """
+        return bool(self.convergence().converged)
+
+    def is_converged(
+        self, q_tol: float | None = None, v_tol: float | None = None, window: float | None = None
+    ) -> bool:
+        """:attr:`converged` with other tolerances (``None``: the default of each); the
+        arguments are those of :meth:`convergence`."""
+        return bool(self.convergence(q_tol, v_tol, window).converged)
+
+    def convergence(
+        self, q_tol: float | None = None, v_tol: float | None = None, window: float | None = None
+    ) -> Convergence:
+        """Whether the run converged to its last set point, with the numbers (a
+        :class:`Convergence`).
+
+        Args:
+            q_tol: tolerance on :math:`\\max_i |q_i - q^\\star_i|` [rad]/[m] (default
+                :data:`CONVERGENCE_Q_TOL`).
+            v_tol: tolerance on :math:`\\max_i |\\dot q_i|` [rad/s]/[m/s] (default
+                :data:`CONVERGENCE_V_TOL`).
+            window: the final stretch [s] over which both must hold (default
+                :data:`SETTLE_FRACTION` times the duration of the last constant-set-point
+                segment; at most that duration).
+
+        Only the recorded samples t, q, v and q_star are read (no lazy signal is evaluated),
+        so a trajectory read back with :meth:`load_npz` gives the same verdict. The error is
+        taken coordinate by coordinate, without wrapping angles: a pendulum that turned
+        once and rests at q* + 2 pi did not converge to q*.
+
+        Raises:
+            ConfigurationError: a tolerance or window that is not a finite number > 0.
+        """
+        q_tol = CONVERGENCE_Q_TOL if q_tol is None else _positive("q_tol", q_tol)
+        v_tol = CONVERGENCE_V_TOL if v_tol is None else _positive("v_tol", v_tol)
+        if window is not None:
+            window = _positive("window", window)
+        t, q, v, q_star = self.t, self.q, self.v, self.q_star
+        start = _last_segment_start(t)
+        seg_t = t[start:]
+        duration = float(seg_t[-1] - seg_t[0]) if seg_t.size else 0.0
+        win = SETTLE_FRACTION * duration if window is None else min(window, duration)
+        target = q_star[-1]
+        err = float(np.max(np.abs(q[-1] - target))) if q.shape[1] else 0.0
+        vel = float(np.max(np.abs(v[-1]))) if v.shape[1] else 0.0
+        if not np.all(np.isfinite(target)):
+            return Convergence(None, err, vel, q_tol, v_tol, win, math.nan, self.status)
+        settled_at = math.nan
+        ok = self.status == "success" and seg_t.size >= 2 and duration > 0
+        if ok:
+            e = np.abs(q[start:] - target)
+            ts = _settle_time(seg_t, e, np.full(e.shape[1], q_tol))
+            settled_at = float(seg_t[0] + ts)
+            tail = seg_t >= seg_t[-1] - win
+            ok = bool(
+                math.isfinite(err)
+                and err <= q_tol
+                and settled_at <= seg_t[-1] - win
+                and np.all(np.abs(v[start:][tail]) <= v_tol)
+            )
+        return Convergence(ok, err, vel, q_tol, v_tol, win, settled_at, self.status)
 
     def settling_time(
         self,
@@ -360,19 +517,7 @@ class Trajectory:
                     f"reference must be 'initial' or 'peak', got {reference!r}"
                 )
             b = band * ref
-        t = self.t
-        t_s = t[0]
-        for j in range(len(idx)):
-            outside = np.flatnonzero(e[:, j] > b[j])
-            if outside.size == 0:
-                continue
-            k = int(outside[-1])
-            if k == len(t) - 1:
-                return float("inf")
-            e0, e1 = e[k, j], e[k + 1, j]
-            frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 else 1.0
-            t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
-        return float(t_s - t[0])
+        return _settle_time(self.t, e, b)
 
     def segments(self) -> list[Trajectory]:
         """Split at the set-point changes: one :class:`Trajectory` per constant set point.
@@ -562,6 +707,39 @@ class Trajectory:
             data = np.column_stack(list(cols.values()))
             for row in data:
                 w.writerow([repr(float(x)) for x in row])
+
+
+def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
+    """Time [s] from ``t[0]`` after which every column of ``e`` (N, k) stays within ``b``
+    (k,): the last exit from the band, its crossing located by linear interpolation between
+    samples; ``inf`` when the last sample is outside, 0 when no sample is."""
+    t_s = t[0]
+    for j in range(e.shape[1]):
+        outside = np.flatnonzero(~(e[:, j] <= b[j]))  # NaN counts as outside
+        if outside.size == 0:
+            continue
+        k = int(outside[-1])
+        if k == len(t) - 1:
+            return float("inf")
+        e0, e1 = e[k, j], e[k + 1, j]
+        frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 and math.isfinite(e0) else 1.0
+        t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
+    return float(t_s - t[0])
+
+
+def _last_segment_start(t: np.ndarray) -> int:
+    """Index of the first sample of the last constant-set-point segment (the right limit
+    of the last set-point change; 0 without one): :meth:`Trajectory.segments`' last cut."""
+    same = np.flatnonzero(np.diff(t) == 0.0)
+    return int(same[-1]) + 1 if same.size else 0
+
+
+def _positive(name: str, value: object) -> float:
+    """A finite number > 0, else a :class:`~pidpbc_pin.ConfigurationError` naming it."""
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if not ok or not (math.isfinite(float(value)) and float(value) > 0):  # type: ignore[arg-type]
+        raise ConfigurationError(f"{name} must be a finite number > 0, got {value!r:.40}")
+    return float(value)  # type: ignore[arg-type]
 
 
 #: Members every file of :meth:`Trajectory.save_npz` holds.
