@@ -15,9 +15,11 @@
 (``pidpbc check cart_pendulum_incline``). Exit codes: 0 success (``check``: in class),
 1 not in class (``check``'s verdict, or a robot that ``simulate`` cannot control because it
 fails an assumption; ``check --all-actuations``: no choice in class; ``tune``: no gains meet
-the conditions) / simulation did not succeed, 2 bad input (the error's message on
-stderr, no traceback), 130 interrupted by Ctrl-C (one line on stderr). Files are written to
-a temporary name and renamed when complete: an interrupted run never leaves a truncated one.
+the conditions) / ``simulate`` or ``demo``: a run did not converge (``Trajectory.converged``:
+it stopped early, or it reached ``--t-final`` farther from q* than the tolerance), 2 bad
+input (the error's message on stderr, no traceback), 130 interrupted by Ctrl-C (one line on
+stderr). Files are written to a temporary name and renamed when complete: an interrupted run
+never leaves a truncated one.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ if TYPE_CHECKING:
 __all__ = ["main"]
 
 EXIT_OK, EXIT_NOT_IN_CLASS, EXIT_BAD_INPUT = 0, 1, 2
+#: Exit status of ``simulate`` and ``demo`` when a run did not converge (the value of
+#: :data:`EXIT_NOT_IN_CLASS`: 1 is "the answer is no" for every command).
+EXIT_NOT_CONVERGED = EXIT_NOT_IN_CLASS
 #: Exit status after Ctrl-C (128 + SIGINT, as shells report it).
 EXIT_INTERRUPTED = 130
 
@@ -71,6 +76,10 @@ MAX_SUBSETS = 4096
 DEFAULT_MAXITER = 30
 #: ``--t-final`` of simulate [s].
 DEFAULT_T_FINAL = 10.0
+#: Convergence tolerances of simulate's exit status: |q - q*| [rad]/[m], |qdot| [rad/s]/[m/s]
+#: and the final share of the last segment they must hold over
+#: (``pidpbc_pin.simulation.CONVERGENCE_Q_TOL``, ``CONVERGENCE_V_TOL``, ``SETTLE_FRACTION``).
+CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION = 1e-3, 1e-2, 0.1
 #: Width of the progress bar [characters].
 PROGRESS_WIDTH = 30
 #: Longest error message printed on one line of stderr [characters].
@@ -265,12 +274,16 @@ def _warn(message: str) -> None:
 
 
 def _summary(traj: Trajectory) -> str:
+    """Two lines: why the run ended, its settling time and final error; whether it converged
+    (``Trajectory.convergence()``: "converged: ..." or "did not converge: ..." with the final
+    error, the final velocity and the tolerances)."""
     err = traj.final_error()
     ts = traj.segments()[-1].settling_time(reference="peak")
     return (
         f"status {traj.status}; settling time (2 % of peak error, last set point) {ts:.3f} s; "
         "final error "
         + ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err, strict=True))
+        + f"\n{traj.convergence().reason}"
     )
 
 
@@ -401,7 +414,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         print(traj.message)
     for f in files:
         print(f"wrote {f}")
-    return EXIT_OK if traj.success else EXIT_NOT_IN_CLASS
+    return EXIT_OK if traj.converged else EXIT_NOT_CONVERGED
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -450,9 +463,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
                     f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err, strict=True)
                 )
             )
+        print(f"   {traj.convergence().reason}")
         if not traj.success:
-            status = EXIT_NOT_IN_CLASS
             print(f"   {traj.message}")
+        if not traj.converged:
+            status = EXIT_NOT_CONVERGED
         files = _write_outputs(traj, out, stem, not args.quiet)
         for f in files:
             print(f"   wrote {f}")
@@ -576,7 +591,16 @@ def _add_no_cancel(parser: argparse.ArgumentParser) -> None:
 
 def _add_simulate(sub: Any) -> None:
     """``pidpbc simulate``: the closed loop, written as data, plots and an HTML animation."""
-    s = sub.add_parser("simulate", help="simulate the PID-PBC and write plots, HTML, data")
+    s = sub.add_parser(
+        "simulate",
+        help="simulate the PID-PBC and write plots, HTML, data",
+        epilog="exit status: 0 when the run converged: max |q - q*| <= "
+        f"{_short(CONVERGENCE_Q_TOL)} [rad, m] and max |qdot| <= {_short(CONVERGENCE_V_TOL)} "
+        f"[rad/s, m/s] over the last {SETTLE_FRACTION:.0%} of the last set point's stretch; "
+        "1 when it did not ('did not converge' with the final error and the tolerance: it "
+        "stopped early, or reached --t-final too far from q*), or the robot is outside the "
+        "class; 2 bad input; 130 interrupted. The files are written in every case.",
+    )
     _add_urdf(s)
     s.add_argument("--actuated", nargs="+", metavar="J")
     s.add_argument("--gains", required=True, help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=..")
@@ -637,7 +661,12 @@ def _add_quiet(parser: argparse.ArgumentParser) -> None:
 
 def _add_demo(sub: Any) -> None:
     """``pidpbc demo``: the paper's Sec. 6.2 example end to end."""
-    d = sub.add_parser("demo", help="the paper's Sec. 6.2 example end to end")
+    d = sub.add_parser(
+        "demo",
+        help="the paper's Sec. 6.2 example end to end",
+        epilog="exit status: 0 when both runs (Prop. 3 and Prop. 4) converged (as for "
+        "'pidpbc simulate'), 1 when one did not, 2 bad input, 130 interrupted.",
+    )
     d.add_argument("--out", default="out", help="output directory (out/)")
     d.add_argument(
         "--samples",

@@ -288,7 +288,9 @@ def test_simulate_writes_plots_animation_and_data(capsys, tmp_path):
         "--out",
         str(out),
     )
-    assert code == cli.EXIT_OK, err
+    # 1.5 s after the set-point change the cart is still ~1 cm off: written, but exit 1
+    assert code == cli.EXIT_NOT_CONVERGED, err
+    assert "did not converge: final error" in stdout
     stem = "cart_pendulum_incline"
     names = [
         f"{stem}_trajectory.png",
@@ -351,11 +353,13 @@ def test_simulate_options_reach_the_controller(capsys, tmp_path, options, kwargs
         "--out",
         str(tmp_path),
     )
-    assert code == cli.EXIT_OK, err
     cli_run = _npz(tmp_path, "overhead_crane")
     ctrl = pp.PIDPBC(pp.load_model("overhead_crane"), pp.Gains(**gains), q_star, **kwargs)
     period = float(options[1]) if options[:1] == ("--control-period",) else None
     api_run = pp.simulate(ctrl, q0, t_final=1.0, control_period=period)
+    # one second is too short for the crane to converge: the exit status says so
+    assert not api_run.converged
+    assert code == cli.EXIT_NOT_CONVERGED, err
     assert cli_run.t.shape == api_run.t.shape
     assert np.allclose(cli_run.q, api_run.q, rtol=0, atol=TOL_SAME_RUN)
     assert np.allclose(cli_run.tau, api_run.tau, rtol=0, atol=TOL_SAME_RUN)

@@ -372,7 +372,9 @@ def test_simulate_writes_data_first_and_reports_a_missing_mesh_on_one_line(tmp_p
     for name in ("cart_pole.npz", "cart_pole.csv", "cart_pole_trajectory.png"):
         assert name in names, (names, code.stderr)
     assert _leftovers(out) == []
-    assert code.returncode == cli.EXIT_OK, code.stderr
+    # 0.2 s from q(0) = (0.1, 0) does not reach q*: written, and exit 1 says so
+    assert code.returncode == cli.EXIT_NOT_CONVERGED, code.stderr
+    assert "did not converge" in code.stdout
     assert "Traceback" not in code.stderr
     if "cart_pole.html" not in names:  # else the loader replaced the mesh by a primitive
         lines = [ln for ln in code.stderr.splitlines() if ln]

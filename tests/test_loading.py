@@ -225,7 +225,8 @@ def test_simulate_writes_every_file_for_a_robot_with_missing_meshes(tmp_path, ca
     with pytest.warns(MeshNotFoundWarning, match="pole.stl"):
         code = cli.main(argv)
     out, err = capsys.readouterr()
-    assert code == cli.EXIT_OK, err
+    # 0.1 s from q(0) = (0.02, 0) does not reach q*: every file is written, and exit 1 says so
+    assert code == cli.EXIT_NOT_CONVERGED and "did not converge" in out, err
     for suffix in (".html", ".npz", ".csv", "_trajectory.png", "_lyapunov.png"):
         assert (tmp_path / f"missing_mesh{suffix}").stat().st_size > 0, suffix
 
