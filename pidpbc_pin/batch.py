@@ -14,7 +14,8 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
   deterministic computation on an exact copy of the controller (``PIDPBC`` and ``Robot``
   pickle their state exactly), whichever process makes it;
 - memory bounded: unless ``keep_trajectories=True`` a worker sends back only one summary row
-  per run (status, final error, settling time, peak torque, cost), never the trajectory,
+  per run (status, convergence, final error, settling time, peak torque, cost), never the
+  trajectory,
   and a task's rows travel as columns (a float64 buffer, the statuses and messages);
 - an error in one run (a configuration where the control law is singular, a bad per-run
   option) becomes that row's status ``"error"`` and message; arguments that are wrong for
@@ -97,8 +98,10 @@ class RunSummary:
 
     Attributes:
         index: position of the run in the batch (input order).
-        status: one of :data:`BATCH_STATUSES`.
+        status: one of :data:`BATCH_STATUSES` (why the run ended).
         message: the outcome (``Trajectory.message``, or ``"ErrorType: ..."`` for ``"error"``).
+        converged: ``Trajectory.converged`` of the run (its default tolerances); False for a
+            run that stopped or raised.
         q0, v0: initial state (n,) [m]/[rad], [m/s]/[rad/s].
         final_error: :math:`q(t_{end}) - q^\\star(t_{end})` (n,) (NaN for ``"error"``).
         error_norm: Euclidean norm of ``final_error``.
@@ -126,15 +129,18 @@ class RunSummary:
     wall_time: float
     cpu_time: float
     trajectory: Trajectory | None = None
+    converged: bool = False
 
     @property
     def success(self) -> bool:
-        """True when the run reached ``t_final`` without a stop event."""
+        """True when the run reached ``t_final`` without a stop event (not that it
+        converged: :attr:`converged`)."""
         return self.status == "success"
 
     def __repr__(self) -> str:
         return (
             f"RunSummary(index={self.index}, status={self.status!r}, "
+            f"converged={self.converged}, "
             f"error_norm={self.error_norm:.3g}, settling_time={self.settling_time:.4g} s, "
             f"peak_torque={np.array2string(self.peak_torque, precision=4)})"
         )
@@ -151,7 +157,12 @@ class BatchResult(Result):
     ``pandas.DataFrame``; ``print(result)`` a text summary; notebooks show an HTML table.
 
     Attributes:
-        status, message: (N,) tuples of str (see :data:`BATCH_STATUSES`).
+        status, message: (N,) tuples of str (see :data:`BATCH_STATUSES`): why each run ended.
+        converged: (N,) bool, ``Trajectory.converged`` of each run (final error and velocity
+            within :data:`~pidpbc_pin.simulation.CONVERGENCE_Q_TOL` and
+            :data:`~pidpbc_pin.simulation.CONVERGENCE_V_TOL` over the last
+            :data:`~pidpbc_pin.simulation.SETTLE_FRACTION` of its last segment); False for
+            a run that stopped or raised, and for every row when not given.
         q0, v0: initial states (N, n).
         final_error: (N, n); error_norm: (N,); settling_time: (N,) [s].
         peak_torque: (N, m) [N]/[N m], over the recorded samples.
@@ -182,6 +193,7 @@ class BatchResult(Result):
     nfev: np.ndarray
     wall_time: np.ndarray
     cpu_time: np.ndarray
+    converged: np.ndarray = None  # type: ignore[assignment]  # None -> all False
     trajectories: tuple[Trajectory | None, ...] | None = None
     coordinate_names: tuple[str, ...] = ()
     actuated_names: tuple[str, ...] = ()
@@ -191,6 +203,7 @@ class BatchResult(Result):
     chunk_size: int = 1
     elapsed: float = float("nan")
     _COLUMNS = (
+        "converged",
         "q0",
         "v0",
         "final_error",
@@ -205,6 +218,11 @@ class BatchResult(Result):
     _FAILURES = 5  # failed runs whose messages the summary lists
     _ROWS = 10  # runs the summary's table shows
     _css = "pidpbc-batch"
+
+    def __post_init__(self) -> None:
+        # a table made without the column counts no run as converged (never the reverse)
+        conv = np.zeros(len(self.status), dtype=bool) if self.converged is None else self.converged
+        object.__setattr__(self, "converged", np.asarray(conv, dtype=bool).reshape(-1))
 
     # ------------------------------------------------------------------ table protocol
     def __len__(self) -> int:
@@ -277,6 +295,7 @@ class BatchResult(Result):
             wall_time=float(self.wall_time[i]),
             cpu_time=float(self.cpu_time[i]),
             trajectory=None if self.trajectories is None else self.trajectories[i],
+            converged=bool(self.converged[i]),
         )
 
     # ------------------------------------------------------------------ queries
@@ -286,8 +305,14 @@ class BatchResult(Result):
         return np.array([s == "success" for s in self.status], dtype=bool)
 
     def counts(self) -> dict[str, int]:
-        """Number of runs of each status present, in the order of :data:`BATCH_STATUSES`."""
+        """Number of runs of each status present, in the order of :data:`BATCH_STATUSES`
+        (why the runs ended; :attr:`n_converged` counts where they ended)."""
         return {s: self.status.count(s) for s in BATCH_STATUSES if s in self.status}
+
+    @property
+    def n_converged(self) -> int:
+        """Number of runs that converged (the ``converged`` column)."""
+        return int(np.count_nonzero(self.converged))
 
     @property
     def runs_per_second(self) -> float:
@@ -298,7 +323,8 @@ class BatchResult(Result):
     def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per run in input order (index ``run``).
 
-        Columns: ``status``, ``message``, ``q0[joint]``, ``v0[joint]``, ``error[joint]``,
+        Columns: ``status``, ``converged``, ``message``, ``q0[joint]``, ``v0[joint]``,
+        ``error[joint]``,
         ``error_norm``, ``settling_time``, ``peak_tau[joint]``, ``t_end``, ``nfev``,
         ``wall_time``, ``cpu_time``.
 
@@ -314,7 +340,11 @@ class BatchResult(Result):
             ) from exc
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
         act = self.actuated_names or tuple(f"tau{i}" for i in range(self.peak_torque.shape[1]))
-        cols: dict[str, object] = {"status": list(self.status), "message": list(self.message)}
+        cols: dict[str, object] = {
+            "status": list(self.status),
+            "converged": self.converged.copy(),
+            "message": list(self.message),
+        }
         for key, arr, labels in (
             ("q0", self.q0, names),
             ("v0", self.v0, names),
@@ -334,9 +364,10 @@ class BatchResult(Result):
 
     # ------------------------------------------------------------------ Result hooks
     def _stats(self) -> list[tuple[str, str]]:
-        ok = self.success
+        ok = self.converged
         counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
         rows = [
+            ("converged", f"{self.n_converged} of {len(self)}"),
             ("runs", f"{len(self)}: {counts}"),
             (
                 "backend",
@@ -350,24 +381,30 @@ class BatchResult(Result):
         if np.any(ok):
             e, ts = self.error_norm[ok], self.settling_time[ok]
             rows.append(
-                ("|final error| (success)", f"median {np.median(e):.3g}, max {np.max(e):.3g}")
+                ("|final error| (converged)", f"median {np.median(e):.3g}, max {np.max(e):.3g}")
             )
             fin = ts[np.isfinite(ts)]
             settled = f"median {np.median(fin):.4g} s" if fin.size else "none settled"
-            rows.append(("settling time (success)", f"{settled}; {fin.size} of {ts.size} settle"))
+            rows.append(("settling time (converged)", f"{settled}; {fin.size} of {ts.size} settle"))
             rows.append(
                 (
-                    "peak |tau| (success)",
+                    "peak |tau| (converged)",
                     np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4),
                 )
             )
         return rows
 
     def _failures(self, failures: int) -> list[str]:
-        bad = np.flatnonzero(~self.success)
-        lines = [f"  run {i} ({self.status[i]}): {self.message[i]}" for i in bad[:failures]]
+        bad = np.flatnonzero(~self.converged)
+        lines = [
+            f"  run {i} ({self.status[i]}): {self.message[i]}"
+            if self.status[i] != "success"
+            else f"  run {i} (success, did not converge): reached t_end = "
+            f"{self.t_end[i]:.4g} s with |final error| {self.error_norm[i]:.3g}"
+            for i in bad[:failures]
+        ]
         if bad.size > failures:
-            lines.append(f"  ... and {bad.size - failures} more runs that did not succeed")
+            lines.append(f"  ... and {bad.size - failures} more runs that did not converge")
         return lines
 
     def _title(self) -> str:
@@ -379,11 +416,12 @@ class BatchResult(Result):
     def _table(self) -> Table | None:
         if not len(self):
             return None
-        head = ("run", "status", "|error|", "settling [s]", "peak |tau|", "wall [ms]")
+        head = ("run", "status", "converged", "|error|", "settling [s]", "peak |tau|", "wall [ms]")
         rows = tuple(
             (
                 str(r.index),
                 r.status,
+                "yes" if r.converged else "no",
                 f"{r.error_norm:.3g}",
                 f"{r.settling_time:.4g}",
                 np.array2string(r.peak_torque, precision=4),
@@ -399,13 +437,20 @@ class BatchResult(Result):
 
     def _repr_items(self) -> list[str]:
         counts = ", ".join(f"{k}={v}" for k, v in self.counts().items())
-        return [repr(self.robot_name), f"N={len(self)}", counts, f"backend={self.backend!r}"]
+        return [
+            repr(self.robot_name),
+            f"N={len(self)}",
+            f"converged={self.n_converged}",
+            counts,
+            f"backend={self.backend!r}",
+        ]
 
     def _content(self) -> dict[str, object]:
         return {
             "actuated_names": self.actuated_names,
             "runs": len(self),
             "counts": self.counts(),
+            "converged_runs": self.n_converged,
             "backend": self.backend,
             "workers": self.workers,
             "chunk_size": self.chunk_size,
@@ -416,9 +461,9 @@ class BatchResult(Result):
         }
 
     def summary(self, failures: int = _FAILURES) -> str:
-        """A text summary: counts per status, cost, error and settling statistics of the
-        successful runs, the messages of the first ``failures`` runs that did not succeed,
-        and the rows of the first runs."""
+        """A text summary: the converged runs counted, counts per status, cost, error and
+        settling statistics of the converged runs, the first ``failures`` runs that did not
+        converge (with why), and the rows of the first runs."""
         return self._render(self._lines(failures))
 
 
@@ -438,13 +483,15 @@ class _Row(NamedTuple):
     wall_time: float = float("nan")
     cpu_time: float = float("nan")
     trajectory: Trajectory | None = None
+    converged: bool = False
 
 
 class _Rows(NamedTuple):
     """What a worker sends back for one task: its runs' summary rows as columns.
 
     ``values`` holds, per run, ``final_error`` (n), ``peak_torque`` (m), then ``error_norm``,
-    ``settling_time``, ``t_end``, ``wall_time`` and ``cpu_time``: one float64 buffer a task,
+    ``settling_time``, ``t_end``, ``wall_time``, ``cpu_time`` and ``converged`` (1.0 or 0.0):
+    one float64 buffer a task,
     so that a row costs its message and about 100 bytes, whatever n and m.
     """
 
@@ -456,7 +503,7 @@ class _Rows(NamedTuple):
     trajectories: tuple[Trajectory | None, ...] | None = None
 
 
-_SCALARS = ("error_norm", "settling_time", "t_end", "wall_time", "cpu_time")
+_SCALARS = ("error_norm", "settling_time", "t_end", "wall_time", "cpu_time", "converged")
 
 
 def _pack(rows: Sequence[_Row], n: int, m: int, keep: bool) -> _Rows:
@@ -495,6 +542,7 @@ def _summarise(index: int, traj: Trajectory, settling: Settling) -> _Row:
         peak,
         traj.t_end,
         int(traj.nfev),
+        converged=traj.converged,
     )
 
 
@@ -1154,6 +1202,7 @@ def _table(
             if t is not None and t.controller is None:
                 t.controller = ctrl
     scalar = {name: values[:, n + m + k].copy() for k, name in enumerate(_SCALARS)}
+    scalar["converged"] = scalar["converged"] > 0.5
     return BatchResult(
         status=tuple(str(status[i]) for i in order),
         message=tuple(str(message[i]) for i in order),
