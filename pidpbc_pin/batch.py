@@ -364,7 +364,7 @@ class BatchResult(Result):
 
     # ------------------------------------------------------------------ Result hooks
     def _stats(self) -> list[tuple[str, str]]:
-        ok = self.converged
+        ok = self.success  # the statistics say how far the runs that ran to the end got
         counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
         rows = [
             ("converged", f"{self.n_converged} of {len(self)}"),
@@ -381,21 +381,28 @@ class BatchResult(Result):
         if np.any(ok):
             e, ts = self.error_norm[ok], self.settling_time[ok]
             rows.append(
-                ("|final error| (converged)", f"median {np.median(e):.3g}, max {np.max(e):.3g}")
+                (
+                    "|final error| (reached t_final)",
+                    f"median {np.median(e):.3g}, max {np.max(e):.3g}",
+                )
             )
             fin = ts[np.isfinite(ts)]
             settled = f"median {np.median(fin):.4g} s" if fin.size else "none settled"
-            rows.append(("settling time (converged)", f"{settled}; {fin.size} of {ts.size} settle"))
+            rows.append(
+                ("settling time (reached t_final)", f"{settled}; {fin.size} of {ts.size} settle")
+            )
             rows.append(
                 (
-                    "peak |tau| (converged)",
+                    "peak |tau| (reached t_final)",
                     np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4),
                 )
             )
         return rows
 
     def _failures(self, failures: int) -> list[str]:
-        bad = np.flatnonzero(~self.converged)
+        # the runs that stopped first, then those that ran to the end but did not converge
+        stopped = ~self.success
+        bad = np.concatenate([np.flatnonzero(stopped), np.flatnonzero(~stopped & ~self.converged)])
         lines = [
             f"  run {i} ({self.status[i]}): {self.message[i]}"
             if self.status[i] != "success"
@@ -462,8 +469,8 @@ class BatchResult(Result):
 
     def summary(self, failures: int = _FAILURES) -> str:
         """A text summary: the converged runs counted, counts per status, cost, error and
-        settling statistics of the converged runs, the first ``failures`` runs that did not
-        converge (with why), and the rows of the first runs."""
+        settling statistics of the runs that reached ``t_final``, the first ``failures`` runs
+        that did not converge (with why), and the rows of the first runs."""
         return self._render(self._lines(failures))
 
 
