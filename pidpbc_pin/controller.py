@@ -41,6 +41,7 @@ by that constant so that the closed loop still regulates to exactly :math:`q^\\s
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal, cast
@@ -53,6 +54,7 @@ from .errors import (
     ConfigurationError,
     EquilibriumError,
     GainError,
+    GainWarning,
     NotInClassError,
     PidPbcError,
     full_precision,
@@ -115,6 +117,11 @@ HESSIAN_RTOL = 1e-12
 #: A7 in :meth:`PIDPBC.check_gains`: a sample with V_d(q) < V_d(q*) - VD_RTOL max(1, |V_d(q*)|)
 #: shows the minimum at q* to be only local (rounding is not counted).
 VD_RTOL = 1e-12
+
+#: On construction, a pole of the linearised closed loop counts as in the right half plane
+#: (a :class:`~pidpbc_pin.GainWarning`) when its real part exceeds this fraction of the
+#: largest pole modulus (at least 1 1/s): rounding of a pole on the imaginary axis is not.
+RHP_POLE_RTOL = 1e-9
 
 #: Number of seeded samples of the class check run on construction (A1-A4, A6, A8).
 CLASS_CHECK_SAMPLES = 64
@@ -275,6 +282,12 @@ class PIDPBC:
             nearest assignable q_u* (and q*) found, printed with full precision so that
             passing it back is accepted; or ``"nearest"`` found no root.
         GainError: invalid gains, or K(q_u*) singular (A5 fails at the equilibrium).
+
+    Warns:
+        GainWarning: the gains fail A5 or A7 at q*, or leave a pole of the linearised
+            closed loop (:meth:`poles`) in the right half plane; the warning names the
+            condition and the pole (e.g. "+22.8 1/s"). Checked at q* only (about 0.4 ms);
+            :meth:`check_gains` checks a domain.
     """
 
     def __init__(
@@ -291,6 +304,7 @@ class PIDPBC:
         assumption_tol: float | None = None,
         q_star_guess: ArrayLike | None = None,
         _report: AssumptionReport | None = None,
+        _gain_warning: bool = True,
     ) -> None:
         self._set_arguments(robot, gains, cancel_potential, derivative, derivative_filter)
         check_class = validation.flag("check_class", check_class)
@@ -305,6 +319,8 @@ class PIDPBC:
         q, self.equilibrium_note = self._resolve_q_star(q_star, q_star_guess)
         self._assign_equilibrium(q)
         self._check_well_posed()
+        if _gain_warning and _report is None:
+            self._warn_if_not_stabilising()
 
     def _set_arguments(
         self,
@@ -383,6 +399,50 @@ class PIDPBC:
             raise GainError(
                 f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
                 "equilibrium (A5 fails); change ke, ka, ku or KD"
+            )
+
+    def _warn_if_not_stabilising(self) -> None:
+        """Step 5 of a public construction: A5 and A7 at q* and the poles of the linearised
+        loop (a :class:`~pidpbc_pin.GainWarning` naming what fails).
+
+        At q* only, about 0.4 ms: A5 as in :meth:`check_gains` (exact derivative;
+        :math:`|\\det K(q_u^\\star)| / |k_e|^m >` :data:`A5_MARGIN`); A7 as there (the
+        smallest eigenvalue of :math:`M_d(q^\\star)` over its largest > 0, the Hessian of
+        :math:`V_d` at q* positive definite within :data:`HESSIAN_RTOL`); and the rightmost
+        of :meth:`poles` against :data:`RHP_POLE_RTOL`. Internal constructions (the tuner's
+        candidates, :meth:`with_setpoint`, i.e. any made with the class report passed in)
+        skip it: they neither pay for it nor warn.
+        """
+        reasons: list[tuple[str, str]] = []
+        if self.derivative == "exact":
+            a5 = _a5(self, self.q_star[None, :])
+            if not a5.holds:
+                reasons.append(("A5", f"|det K(q_u*)|/|ke|^m = {a5.residual:.3g} <= {A5_MARGIN:g}"))
+        w_md = np.linalg.eigvalsh(self.desired_inertia(self.q_star))
+        if not w_md[0] / max(abs(w_md[-1]), SCALE_FLOOR) > 0:
+            reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
+        w_h = np.linalg.eigvalsh(_vd_hessian(self))
+        if not w_h[0] / max(abs(w_h[-1]), SCALE_FLOOR) > HESSIAN_RTOL:
+            reasons.append(
+                (
+                    "A7",
+                    f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an "
+                    "isolated minimum of V_d",
+                )
+            )
+        pole = None
+        try:
+            poles = self.poles()
+        except (PidPbcError, np.linalg.LinAlgError):  # no linearisation: nothing to add
+            poles = np.zeros(0, dtype=complex)
+        if poles.size:
+            top = complex(poles[int(np.argmax(poles.real))])
+            if top.real > RHP_POLE_RTOL * max(1.0, float(np.abs(poles).max())):
+                pole = top
+        if reasons or pole is not None:
+            warnings.warn(
+                GainWarning([a for a, _ in reasons], [r for _, r in reasons], pole, repr(self)),
+                stacklevel=3,
             )
 
     @property
@@ -729,6 +789,7 @@ class PIDPBC:
             equilibrium_tol=self.equilibrium_tol,
             assumption_tol=self.assumption_tol,
             _report=self.report,
+            _gain_warning=False,
         )
         new.form = self.form
         return new

@@ -26,6 +26,7 @@ __all__ = [
     "ControlUnavailable",
     "EquilibriumError",
     "GainError",
+    "GainWarning",
     "JointLimitWarning",
     "MeshNotFoundWarning",
     "MeshWarning",
@@ -306,6 +307,55 @@ class NotSelfContained(PidPbcError, ValueError):
             f"the HTML animation is not self-contained: it references {shown}{more}; "
             "only data: URIs are allowed"
         )
+
+
+class GainWarning(PidPbcWarning):
+    """Gains of ``PIDPBC(...)`` that do not stabilise q*: A5 or A7 fails at q*, or the
+    linearised closed loop has a pole in the right half plane (checked at q* only, on
+    construction; :meth:`PIDPBC.check_gains` checks a domain).
+
+    Attributes:
+        assumptions: the conditions that fail at q* (``"A5"``, ``"A7"``), in order.
+        reasons: what was found, one sentence each (values at q*).
+        pole: the rightmost pole [1/s] when it lies in the right half plane, else ``None``.
+        controller: description of the controller.
+    """
+
+    def __init__(
+        self,
+        assumptions: Sequence[str],
+        reasons: Sequence[str],
+        pole: complex | None,
+        controller: str = "PIDPBC",
+    ) -> None:
+        self.assumptions = tuple(dict.fromkeys(assumptions))
+        self.reasons = tuple(reasons)
+        self.pole = pole
+        self.controller = controller
+        parts = []
+        if self.assumptions:
+            parts.append(
+                f"the gains fail {' and '.join(self.assumptions)} at q* ("
+                + "; ".join(self.reasons)
+                + ")"
+            )
+        if pole is not None:
+            parts.append(
+                f"the linearised closed loop has a pole at {_pole_text(pole)} in the right "
+                "half plane (unstable)"
+            )
+        super().__init__(
+            f"{controller}: " + "; ".join(parts) + ": q* is not stabilised by these gains. "
+            "Change the gains (pp.tune_gains finds gains meeting A5 and A7; "
+            "ctrl.check_gains() and ctrl.poles() say more)"
+        )
+
+
+def _pole_text(pole: complex) -> str:
+    """A pole as the warnings print it: ``+22.8 1/s`` or ``+1.5 +- 3.2j 1/s``."""
+    if abs(pole.imag) <= 1e-12 * max(1.0, abs(pole)):
+        return f"{pole.real:+.3g} 1/s"
+    return f"{pole.real:+.3g} +- {abs(pole.imag):.3g}j 1/s"
 
 
 class JointLimitWarning(PidPbcWarning):

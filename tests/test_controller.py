@@ -14,6 +14,11 @@ from scipy.integrate import solve_ivp
 
 import pidpbc_pin as pp
 
+# The gains here are chosen for the identities tested, not to stabilise q*: many fail A7 or
+# leave a pole in the right half plane, which PIDPBC(...) reports as a GainWarning (that
+# warning is tested in test_outcomes.py).
+pytestmark = pytest.mark.filterwarnings("ignore::pidpbc_pin.errors.GainWarning")
+
 PAPER_GAINS = pp.SEC_6_2.gains  # Sec. 6.2
 # Sec. 6.2 parameters (the bundled model's defaults)
 m_p, M_c, ell, psi, g0 = 0.14, 0.44, 0.215, np.deg2rad(20.0), 9.81

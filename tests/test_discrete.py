@@ -10,6 +10,7 @@ crane (two actuated coordinates).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import pickle
 import threading
@@ -92,11 +93,20 @@ CASES = {
 }
 
 
+def _warns_if(expected: bool):
+    """``pytest.warns(GainWarning)`` when ``expected``, else a context that checks nothing."""
+    if expected:
+        return pytest.warns(pp.GainWarning, match=r"q\* is not stabilised")
+    return contextlib.nullcontext()
+
+
 @pytest.mark.parametrize("case", sorted(CASES))
 def test_replay_matches_the_engines_sampled_data_mode(case):
     spec = CASES[case]
     robot = pp.load_model(spec["model"])
-    ctrl = pp.PIDPBC(robot, spec["gains"], np.zeros(robot.n), **spec["kw"])
+    # the filtered case: a = b filtering of the paper's gains has an unstable fast mode
+    with _warns_if(case == "filtered"):
+        ctrl = pp.PIDPBC(robot, spec["gains"], np.zeros(robot.n), **spec["kw"])
     t_final = 1.2
     traj = pp.simulate(
         ctrl,
@@ -372,7 +382,8 @@ def test_singular_gain_is_a_gain_error_and_leaves_the_state_unchanged(robot):
     k_minus_ke = (ctrl0.nonlinear_gain(q_bad)[0, 0] - PAPER_GAINS.ke) / PAPER_GAINS.KD
     kd = -PAPER_GAINS.ke / k_minus_ke
     gains = PAPER_GAINS.replace(KD=kd)
-    c = pp.PIDPBC(robot, gains, np.zeros(2), check_class=False)
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        c = pp.PIDPBC(robot, gains, np.zeros(2), check_class=False)
     assert abs(c.det_gain(q_bad)) < 1e-9
     st = c.discrete(T)
     st.reset(Q0)
@@ -427,10 +438,13 @@ def _sprung_and_continuous() -> dict[str, pp.PIDPBC]:
     cont_xml = plain.urdf_xml.replace('type="revolute"', 'type="continuous"')
     continuous = pp.Robot.from_urdf(cont_xml, actuated=act)
     assert continuous.has_continuous_joints and sprung.has_springs
-    return {
-        "springs": pp.PIDPBC(sprung, PAPER_GAINS, np.zeros(2)),
-        "continuous": pp.PIDPBC(continuous, PAPER_GAINS, np.zeros(2)),
-    }
+    # the paper's gains are the inclined cart-pendulum's: on the cart-pole they do not
+    # stabilise q* (only the tick's arithmetic is tested here)
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        springs = pp.PIDPBC(sprung, PAPER_GAINS, np.zeros(2))
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        cont = pp.PIDPBC(continuous, PAPER_GAINS, np.zeros(2))
+    return {"springs": springs, "continuous": cont}
 
 
 def _saturating_case(name: str) -> tuple[pp.PIDPBC, np.ndarray, np.ndarray, float]:

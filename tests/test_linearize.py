@@ -17,6 +17,11 @@ import pytest
 
 import pidpbc_pin as pp
 
+# The gains here are chosen for the identities tested, not to stabilise q*: many fail A7 or
+# leave a pole in the right half plane, which PIDPBC(...) reports as a GainWarning (that
+# warning is tested in test_outcomes.py).
+pytestmark = pytest.mark.filterwarnings("ignore::pidpbc_pin.errors.GainWarning")
+
 # the module (the package attribute ``linearize`` is the function)
 linmod = importlib.import_module("pidpbc_pin.analysis.linearize")
 

@@ -32,6 +32,11 @@ from pidpbc_pin.errors import (
 from pidpbc_pin.robot import INERTIA_RTOL
 from pidpbc_pin.validation import MAX_SAMPLES
 
+# The gains here only exercise loading, they are not chosen to stabilise q*: many fail A7 or
+# leave a pole in the right half plane, which PIDPBC(...) reports as a GainWarning (that
+# warning is tested in test_outcomes.py).
+pytestmark = pytest.mark.filterwarnings("ignore::pidpbc_pin.errors.GainWarning")
+
 DATA = Path(__file__).parent / "data" / "urdf"
 
 #: Dynamics of two loads of the same robot agree to rounding (the same Pinocchio model).

@@ -250,13 +250,14 @@ def test_approximate_differentiator_is_not_adequate_for_the_pendulum(robot, band
     mode of the filter in eq. appdif, e' = -(a (K - k_e) / k_e + b) e, is unstable for every
     a = b: the filtered PID diverges, the sooner the wider its bandwidth (within some 20
     e-folding times 1/rate of that mode, about 4/a s)."""
-    c = pp.PIDPBC(
-        robot,
-        PAPER_GAINS,
-        np.zeros(2),
-        derivative="filtered",
-        derivative_filter=(bandwidth, bandwidth),
-    )
+    with pytest.warns(pp.GainWarning, match=r"pole at \+"):  # the unstable fast mode
+        c = pp.PIDPBC(
+            robot,
+            PAPER_GAINS,
+            np.zeros(2),
+            derivative="filtered",
+            derivative_filter=(bandwidth, bandwidth),
+        )
     K0 = c.nonlinear_gain(Q0)[0, 0]
     rate = -(bandwidth * (K0 - PAPER_GAINS.ke) / PAPER_GAINS.ke + bandwidth)
     assert rate > 0

@@ -265,7 +265,9 @@ def test_engine_samples_are_solve_ivps_t_eval_samples(incline, monkeypatch, n_ou
 def test_a_stopped_run_keeps_the_samples_up_to_the_stop(incline, monkeypatch):
     """A stop event inside a step: the samples before it are kept (from the step's
     interpolant), none after it, and the last sample is the stop itself."""
-    ctrl = pp.PIDPBC(incline, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
+    # k_a = -50 spins the pendulum up
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        ctrl = pp.PIDPBC(incline, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
     tr, seen = _captured_segments(
         monkeypatch, ctrl, False, t_final=20.0, n_out=4001, max_state_norm=1e3
     )

@@ -164,7 +164,10 @@ def test_paper_initial_state_is_outside_the_whole_circle_certificate(paper, pape
 
 def test_empty_when_A7_fails_at_the_equilibrium(incline):
     """k_e k_u > 0 on the upright pendulum: V_d has a saddle at q*, nothing is certified."""
-    ctrl = pp.PIDPBC(incline, pp.Gains(ke=1.0, ka=1.0, ku=2.0, KP=1.0, KI=1.0, KD=0.1), np.zeros(2))
+    with pytest.warns(pp.GainWarning, match="fail A7 at q"):
+        ctrl = pp.PIDPBC(
+            incline, pp.Gains(ke=1.0, ka=1.0, ku=2.0, KP=1.0, KI=1.0, KD=0.1), np.zeros(2)
+        )
     roa = pp.region_of_attraction(ctrl, samples=64)
     assert roa.empty and roa.binding == "equilibrium"
     assert not roa.contains(np.zeros(2))
@@ -242,7 +245,9 @@ def test_bad_input_is_named(paper, incline):
         pp.region_of_attraction(paper, det_margin=1.5)
     with pytest.raises(pp.ConfigurationError, match="samples"):
         pp.region_of_attraction(paper, samples=0)
-    filtered = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2), derivative="filtered")
+    # the paper's gains with a = b filtering: the fast mode of eq. (17) grows
+    with pytest.warns(pp.GainWarning, match=r"pole at \+\d"):
+        filtered = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2), derivative="filtered")
     with pytest.raises(pp.ConfigurationError, match="exact derivative"):
         pp.region_of_attraction(filtered)
     with pytest.raises(pp.ConfigurationError, match="PIDPBC or LQR"):

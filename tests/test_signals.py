@@ -20,6 +20,11 @@ import pidpbc_pin as pp
 from pidpbc_pin import _diagnostics, _kernels, _mapped
 from pidpbc_pin._diagnostics import SignalBatch, batch_numpy
 
+# The gains here are chosen for the identities tested, not to stabilise q*: many fail A7 or
+# leave a pole in the right half plane, which PIDPBC(...) reports as a GainWarning (that
+# warning is tested in test_outcomes.py).
+pytestmark = pytest.mark.filterwarnings("ignore::pidpbc_pin.errors.GainWarning")
+
 #: batch value against the per-sample definition, relative to the signal's largest
 #: magnitude over the run (the same numbers in another order of floating-point operations)
 TOL_SIGNAL = 1e-12

@@ -173,7 +173,8 @@ _TIME = re.compile(r"t = \d+(\.\d+)? s")
 def test_det_K_crossing_zero_stops_as_singular_gain(robot):
     """k_e = 16: K(q_u) = -2.8 at q(0) and +1.97 at q_u = 0 (bark0); the motion crosses
     det K = 0 and the run stops there, not later with garbage."""
-    c = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2))
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):  # deliberately bad gains
+        c = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2))
     assert c.det_gain(Q0) < 0 < c.det_gain(np.zeros(2))
     tr = pp.simulate(c, Q0, t_final=5.0, n_out=101)
     assert tr.status == "singular_gain" and not tr.success
@@ -197,7 +198,8 @@ def test_nominal_gains_do_not_stop(ctrl):
 
 def test_runaway_stops_as_diverged(robot):
     """k_a = -50 spins the pendulum up: the run stops when |v| reaches the bound."""
-    c = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        c = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
     tr = pp.simulate(c, Q0, t_final=20.0, n_out=101, max_state_norm=1e3)
     assert tr.status == "diverged", tr.message
     assert _TIME.search(tr.message) and "1000" in tr.message
@@ -206,7 +208,8 @@ def test_runaway_stops_as_diverged(robot):
 
 
 def test_step_budget_stops_as_integration_failed(robot):
-    c = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        c = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
     tr = pp.simulate(c, Q0, t_final=20.0, n_out=101, max_state_norm=np.inf, max_steps=300)
     assert tr.status == "integration_failed", tr.message
     assert "max_steps = 300" in tr.message and _TIME.search(tr.message)
@@ -298,7 +301,8 @@ def test_unassignable_setpoint_raises_simulation_error(ctrl):
 
 
 def test_singular_control_law_at_q0_raises(robot):
-    c = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2))
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        c = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2))
     q_u = brentq(lambda x: c.det_gain(np.array([x, 0.0])), 0.0, Q0[0])
     with pytest.raises(SimulationError, match="det K"):
         pp.simulate(c, np.array([q_u, -0.6]))

@@ -4,7 +4,8 @@
 estimated domains of attraction): for each controller one row of
 
 * the transient of nominal runs from rest (settling time, overshoot, peak torque, final
-  error), on the nominal model;
+  error), on the nominal model, over a horizon long enough for that controller (from its own
+  decay rate, see :func:`horizon`) unless the scenarios fix one;
 * the certified region (:func:`~pidpbc_pin.region_of_attraction`: the share of the domain's
   samples, at rest, inside the certified sub-level set);
 * the simulated basin (:func:`~pidpbc_pin.basin_map`: the share of a grid that converges);
@@ -31,6 +32,7 @@ import numpy as np
 from .. import validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, Table
+from ..simulation import CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION
 from ._types import DomainLike, GridLike, NoiseLike
 from .basin import BasinMap, basin_map
 from .region import RegionEstimate
@@ -40,7 +42,7 @@ if TYPE_CHECKING:
 
     from ..protocols import RobotLike, TrajectoryLike
     from ..robot import Robot
-    from ..simulation import Controller
+    from ..simulation import Controller, Trajectory
 
 #: The keywords of one robustness run's ``simulate`` call (``plant=``, ``torque_limits=``...).
 _Options = dict[str, object]
@@ -58,16 +60,30 @@ class _NominalColumns(TypedDict):
 
 
 __all__ = [
+    "HORIZON_CAP",
+    "HORIZON_GAIN",
     "ROBUST_KINDS",
     "Comparison",
     "ComparisonRow",
     "Scenarios",
     "compare",
+    "horizon",
     "mismatched_plants",
 ]
 
 #: The kinds of robustness runs, in the order of the table's columns.
 ROBUST_KINDS = ("model", "noise", "saturation")
+
+#: Allowance for the transient of the slowest mode over its pure exponential decay in
+#: :func:`horizon`: the error may grow to this many times the initial error before it
+#: decays (non-normal modes, overshoot), so c = ln(HORIZON_GAIN e_0 / tol).
+HORIZON_GAIN = 10.0
+#: Default longest horizon of :func:`horizon` [s] (``Scenarios.max_t_final``).
+HORIZON_CAP = 120.0
+
+#: The velocity tolerance of a run per unit of its position tolerance [1/s]: the ratio of
+#: the trajectory's defaults (``CONVERGENCE_V_TOL / CONVERGENCE_Q_TOL``).
+_V_PER_Q = CONVERGENCE_V_TOL / CONVERGENCE_Q_TOL
 
 
 def _number(
@@ -103,10 +119,14 @@ class Scenarios:
     Attributes:
         q0: nominal initial configurations from rest [rad]/[m]: given as an array-like
             (k, n) or (n,), kept as a read-only (k, n) array.
-        t_final: duration of the nominal and robustness runs [s].
+        t_final: duration of the nominal and robustness runs [s]: with ``horizon="auto"``
+            the shortest, each controller running for :func:`horizon` (at least this, at
+            most ``max_t_final``); with ``horizon="fixed"`` exactly this for every one.
+        horizon: ``"auto"`` (default) or ``"fixed"``, see ``t_final``.
+        max_t_final: the longest horizon ``"auto"`` gives [s] (default :data:`HORIZON_CAP`).
         grid: the basin map's grid (as for :func:`~pidpbc_pin.basin_map`), or ``None``
             (no basin column).
-        basin_t_final: duration of the basin runs [s] (default ``t_final``).
+        basin_t_final: duration of the basin runs [s] (default: each controller's horizon).
         domain: configuration box of the certified region (``None``: the robot's default).
         region_samples: samples of :func:`~pidpbc_pin.region_of_attraction`.
         mass_length: relative model error of the robustness sweep, in [0, 1): two plants,
@@ -118,14 +138,21 @@ class Scenarios:
         saturation: torque limit of the saturated runs as a fraction, in (0, 1], of the
             smallest nominal peak torque of the controllers compared (the same limit for
             all), or ``None`` (none).
-        tolerance: convergence tolerance of the nominal and basin runs [rad]/[m].
-        robust_tolerance: convergence tolerance of the robustness runs [rad]/[m].
+        tolerance: convergence tolerance of the nominal and basin runs [rad]/[m]: a nominal
+            run converged when ``Trajectory.is_converged(q_tol=tolerance, v_tol=10 *
+            tolerance)`` (1/s times the position tolerance, the ratio of the trajectory's
+            defaults): it reached the end, and |q - q*| and |qdot| stayed within them over
+            the last 10 % of the run.
+        robust_tolerance: convergence tolerance of the robustness runs [rad]/[m] (the same
+            test with this tolerance).
         seed: seed of the region samples and the noise.
         n_jobs: worker processes of the batches (``simulate_many``).
     """
 
     q0: np.ndarray
     t_final: float = 10.0
+    horizon: str = "auto"
+    max_t_final: float = HORIZON_CAP
     grid: GridLike | None = None
     basin_t_final: float | None = None
     domain: DomainLike = None
@@ -156,6 +183,16 @@ class Scenarios:
         q0.setflags(write=False)
         object.__setattr__(self, "q0", q0)
         _number("t_final", self.t_final, unit="[s]")
+        if not isinstance(self.horizon, str) or self.horizon not in ("auto", "fixed"):
+            raise ConfigurationError(
+                f"Scenarios.horizon must be 'auto' or 'fixed', got {self.horizon!r:.40}"
+            )
+        _number("max_t_final", self.max_t_final, unit="[s]")
+        if self.max_t_final < self.t_final:
+            raise ConfigurationError(
+                f"Scenarios.max_t_final ({self.max_t_final:g} s) must be at least t_final "
+                f"({self.t_final:g} s)"
+            )
         if self.basin_t_final is not None:
             _number("basin_t_final", self.basin_t_final, unit="[s]")
         validation.samples(self.region_samples, "Scenarios.region_samples")
@@ -283,7 +320,10 @@ class ComparisonRow:
         robust_success: converged share of all robustness runs (NaN: none).
         robust_by_kind: converged share per kind of :data:`ROBUST_KINDS` present.
         robust_runs: number of robustness runs.
-        notes: why a column is missing.
+        t_final: the horizon of this controller's nominal and robustness runs [s].
+        decay_rate: the decay rate its horizon comes from, -max Re of ``ctrl.poles()``
+            [1/s] (NaN: not used or not available).
+        notes: why a column is missing, and where the horizon comes from.
     """
 
     label: str
@@ -298,6 +338,8 @@ class ComparisonRow:
     robust_success: float
     robust_by_kind: dict[str, float]
     robust_runs: int
+    t_final: float = math.nan
+    decay_rate: float = math.nan
     notes: tuple[str, ...] = ()
 
 
@@ -310,6 +352,7 @@ _COLUMNS = (
     ("certified", "region_fraction", "{:.1%}"),
     ("basin", "basin_fraction", "{:.1%}"),
     ("robust", "robust_success", "{:.0%}"),
+    ("horizon [s]", "t_final", "{:.3g}"),
 )
 
 
@@ -392,6 +435,8 @@ class Comparison(Result):
                 basin_fraction=r.basin_fraction,
                 robust_success=r.robust_success,
                 robust_runs=r.robust_runs,
+                t_final=r.t_final,
+                decay_rate=r.decay_rate,
             )
             for k, v in r.robust_by_kind.items():
                 rec[f"robust[{k}]"] = v
@@ -418,6 +463,8 @@ class Comparison(Result):
                 "robust_success": r.robust_success,
                 "robust_by_kind": r.robust_by_kind,
                 "robust_runs": r.robust_runs,
+                "t_final": r.t_final,
+                "decay_rate": r.decay_rate,
                 "notes": r.notes,
             }
             for r in self.rows
@@ -431,8 +478,15 @@ class Comparison(Result):
     def _footer(self) -> list[str]:
         sc = self.scenarios
         kinds = ", ".join(sorted({k for r in self.rows for k in r.robust_by_kind}))
+        if sc.horizon == "fixed":
+            span = f"{sc.t_final:g} s (fixed)"
+        else:
+            span = (
+                f"each controller's horizon (c / decay rate, at least {sc.t_final:g} s, "
+                f"at most {sc.max_t_final:g} s)"
+            )
         lines = [
-            f"nominal: {sc.q0.shape[0]} start(s) from rest, {sc.t_final:g} s, converged "
+            f"nominal: {sc.q0.shape[0]} start(s) from rest, {span}, converged "
             f"within {sc.tolerance:g}; robust: {kinds or 'none'}, converged within "
             f"{sc.robust_tolerance:g} (seed {sc.seed})"
         ]
@@ -460,14 +514,67 @@ def _overshoot(traj: TrajectoryLike, q_star: np.ndarray) -> float:
     return float(100.0 * np.max(np.clip(past.max(axis=0), 0.0, None) / np.abs(d0[moved])))
 
 
-def _nominal(ctrl: Controller, sc: Scenarios) -> _NominalColumns:
+def horizon(
+    ctrl: Controller,
+    q0: np.ndarray,
+    tolerance: float = CONVERGENCE_Q_TOL,
+    t_min: float = 10.0,
+    t_max: float = HORIZON_CAP,
+) -> tuple[float, float, str]:
+    """A run length long enough for ``ctrl`` to converge from ``q0``: (t [s], decay [1/s],
+    where it comes from).
+
+    With the decay rate :math:`\\lambda = -\\max \\mathrm{Re}` of the linearised closed
+    loop's poles (``ctrl.poles()``, as ``PIDPBC`` and ``LQR`` have) and the largest initial
+    error :math:`e_0 = \\max_{k,i} |q_{0,k,i} - q^\\star_i|`, the slowest mode is down to
+    ``tolerance`` after :math:`c/\\lambda` with :math:`c = \\ln(g\\, e_0 / \\mathrm{tol})`,
+    :math:`g` = :data:`HORIZON_GAIN` allowing for the transient; the run must also stay
+    within the tolerance over its last :data:`~pidpbc_pin.simulation.SETTLE_FRACTION`, so
+
+    .. math::
+
+        t = \\min\\Big(t_{max},\\ \\max\\big(t_{min},\\
+            \\frac{\\ln(g\\, e_0/\\mathrm{tol})}{(1 - 0.1)\\,\\lambda}\\big)\\Big).
+
+    A controller without ``poles()`` gets ``t_min``; one whose rightmost pole is not in the
+    open left half plane (no decay) gets ``t_max``. A linearisation says nothing about
+    starts far from q*: the horizon is a length to wait, not a promise to converge.
+    """
+    q_star = np.asarray(ctrl.q_star, dtype=float)
+    e0 = float(np.max(np.abs(np.asarray(q0, dtype=float) - q_star), initial=0.0))
+    poles_of = getattr(ctrl, "poles", None)
+    if not callable(poles_of):
+        return t_min, math.nan, f"no poles(): {t_min:g} s"
+    try:
+        poles = np.asarray(poles_of(), dtype=complex)
+    except (PidPbcError, np.linalg.LinAlgError) as exc:
+        return t_min, math.nan, f"no linearisation ({exc}): {t_min:g} s"
+    decay = float(-np.max(poles.real)) if poles.size else math.nan
+    if not (math.isfinite(decay) and decay > 0):
+        return t_max, decay, f"decay rate {decay:.3g} 1/s (no decay): the cap, {t_max:g} s"
+    c = math.log(HORIZON_GAIN * max(e0, tolerance) / tolerance)
+    t = c / ((1.0 - SETTLE_FRACTION) * decay)
+    out = min(t_max, max(t_min, t))
+    how = "the cap" if out == t_max < t else "t_final" if out == t_min > t else "c / decay"
+    return out, decay, f"decay rate {decay:.3g} 1/s, c = {c:.3g}: {how}, {out:.3g} s"
+
+
+def _converged(traj: Trajectory | None, tolerance: float) -> bool:
+    """``traj.is_converged`` with ``tolerance`` on |q - q*| and 10/s times it on |qdot|."""
+    if traj is None:
+        return False
+    return bool(traj.is_converged(q_tol=tolerance, v_tol=_V_PER_Q * tolerance))
+
+
+def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns:
     from ..batch import simulate_many
 
     runs = simulate_many(
-        ctrl, sc.q0, t_final=sc.t_final, n_out=1001, keep_trajectories=True, n_jobs=sc.n_jobs
+        ctrl, sc.q0, t_final=t_final, n_out=1001, keep_trajectories=True, n_jobs=sc.n_jobs
     )
     err = np.abs(runs.final_error).max(axis=1)
-    ok = [s == "success" and x <= sc.tolerance for s, x in zip(runs.status, err, strict=True)]
+    assert runs.trajectories is not None  # keep_trajectories=True
+    ok = [_converged(t, sc.tolerance) for t in runs.trajectories]
     q_star = np.asarray(ctrl.q_star, dtype=float)
     good = np.array(ok, dtype=bool)
     m = ctrl.robot.m
@@ -480,7 +587,6 @@ def _nominal(ctrl: Controller, sc: Scenarios) -> _NominalColumns:
             "nominal_converged": 0,
             "nominal_runs": len(ok),
         }
-    assert runs.trajectories is not None  # keep_trajectories=True
     trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
     return {
         "settling_time": float(np.max(runs.settling_time[good])),
@@ -533,7 +639,7 @@ def _perturbations(
 
 
 def _robust(
-    ctrl: Controller, sc: Scenarios, perts: list[tuple[str, str, _Options]]
+    ctrl: Controller, sc: Scenarios, perts: list[tuple[str, str, _Options]], t_final: float
 ) -> tuple[list[str], list[str], list[bool]]:
     from ..batch import simulate_many
 
@@ -551,12 +657,16 @@ def _robust(
         if "measurement_noise" in opt:
             opt["seed"] = int(s.generate_state(1)[0])
     runs = simulate_many(
-        ctrl, np.array(q0s), options=options, t_final=sc.t_final, n_out=101, n_jobs=sc.n_jobs
+        ctrl,
+        np.array(q0s),
+        options=options,
+        t_final=t_final,
+        n_out=101,
+        n_jobs=sc.n_jobs,
+        keep_trajectories=True,
     )
-    err = np.abs(runs.final_error).max(axis=1)
-    ok = [
-        s == "success" and x <= sc.robust_tolerance for s, x in zip(runs.status, err, strict=True)
-    ]
+    assert runs.trajectories is not None  # keep_trajectories=True
+    ok = [_converged(t, sc.robust_tolerance) for t in runs.trajectories]
     return kinds, labels, ok
 
 
@@ -566,12 +676,14 @@ def _row(
     sc: Scenarios,
     nominal: _NominalColumns,
     perts: list[tuple[str, str, _Options]],
+    span: tuple[float, float, str],
 ) -> tuple[
     ComparisonRow, RegionEstimate | None, BasinMap | None, tuple[tuple[str, ...], tuple[bool, ...]]
 ]:
     from .region import region_of_attraction
 
-    notes: list[str] = []
+    t_final, decay, how = span
+    notes: list[str] = [] if sc.horizon == "fixed" else [f"horizon: {how}"]
     region = None
     try:
         region = region_of_attraction(ctrl, sc.domain, samples=sc.region_samples, seed=sc.seed)
@@ -582,9 +694,9 @@ def _row(
     basin = None
     if sc.grid is not None:
         basin = basin_map(
-            ctrl, sc.grid, sc.basin_t_final or sc.t_final, tolerance=sc.tolerance, n_jobs=sc.n_jobs
+            ctrl, sc.grid, sc.basin_t_final or t_final, tolerance=sc.tolerance, n_jobs=sc.n_jobs
         )
-    kinds, labels, ok = _robust(ctrl, sc, perts)
+    kinds, labels, ok = _robust(ctrl, sc, perts, t_final)
     by_kind = {
         k: float(np.mean([o for kk, o in zip(kinds, ok, strict=True) if kk == k]))
         for k in ROBUST_KINDS
@@ -598,6 +710,8 @@ def _row(
         robust_success=float(np.mean(ok)) if ok else math.nan,
         robust_by_kind=by_kind,
         robust_runs=len(ok),
+        t_final=t_final,
+        decay_rate=decay,
         notes=tuple(notes),
     )
     return row, region, basin, (tuple(labels), tuple(ok))
@@ -637,8 +751,12 @@ def compare(
     For each controller (a :class:`~pidpbc_pin.PIDPBC`, an :class:`~pidpbc_pin.LQR`, any
     controller of the engine's protocol with ``robot`` and ``q_star``):
 
-    * **nominal runs** from rest at each ``scenarios.q0`` for ``t_final``: how many
-      converged (within ``tolerance``), and over those the largest 2 % settling time
+    * **nominal runs** from rest at each ``scenarios.q0`` for the controller's own horizon
+      (:func:`horizon`: long enough for its slowest linear mode to decay below
+      ``tolerance``, at least ``t_final``, at most ``max_t_final``; ``horizon="fixed"``:
+      ``t_final`` for all; the table's ``horizon [s]`` column states it): how many
+      converged (``Trajectory.is_converged`` within ``tolerance``, settled over the last
+      10 %), and over those the largest 2 % settling time
       (``Trajectory.settling_time()``), the largest overshoot past q* of a displaced
       coordinate relative to its initial displacement and the peak |tau| per actuator; the
       largest final error :math:`\\|q(t_{final}) - q^\\star\\|_\\infty` over all of them;
@@ -648,8 +766,8 @@ def compare(
     * the **robustness success rate**: the nominal starts on the mismatched plants
       (:func:`mismatched_plants`), with sensor noise on a sampled-data loop, and with the
       torque clipped to ``saturation`` times the smallest nominal peak torque of all
-      controllers (one limit for all); a run succeeds when it ends within
-      ``robust_tolerance`` of q*.
+      controllers (one limit for all), over the same horizon; a run succeeds when it
+      converged within ``robust_tolerance``.
 
     Args:
         controllers: the controllers, all of the same robot (same coordinates).
@@ -702,7 +820,11 @@ def compare(
 
 
 def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Comparison:
-    nominals = [_nominal(c, sc) for c in controllers]
+    if sc.horizon == "fixed":
+        spans = [(sc.t_final, math.nan, f"fixed, {sc.t_final:g} s") for _ in controllers]
+    else:
+        spans = [horizon(c, sc.q0, sc.tolerance, sc.t_final, sc.max_t_final) for c in controllers]
+    nominals = [_nominal(c, sc, span[0]) for c, span in zip(controllers, spans, strict=True)]
     limit = None
     if sc.saturation is not None:
         peaks = np.array([n["peak_torque"] for n in nominals], dtype=float)
@@ -710,8 +832,8 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
         limit = np.where(np.isfinite(limit) & (limit > 0), limit, np.inf)
     perts = _perturbations(controllers[0].robot, sc, limit)
     rows, regions, basins, outcomes = [], {}, {}, {}
-    for label, ctrl, nominal in zip(labels, controllers, nominals, strict=True):
-        row, region, basin, (run_labels, ok) = _row(label, ctrl, sc, nominal, perts)
+    for label, ctrl, nominal, span in zip(labels, controllers, nominals, spans, strict=True):
+        row, region, basin, (run_labels, ok) = _row(label, ctrl, sc, nominal, perts, span)
         rows.append(row)
         outcomes[label] = ok
         if region is not None:
