@@ -414,10 +414,10 @@ class PIDPBC:
         skip it: they neither pay for it nor warn.
         """
         reasons: list[tuple[str, str]] = []
-        if self.derivative == "exact":
-            a5 = _a5(self, self.q_star[None, :])
-            if not a5.holds:
-                reasons.append(("A5", f"|det K(q_u*)|/|ke|^m = {a5.residual:.3g} <= {A5_MARGIN:g}"))
+        if self.derivative == "exact":  # _a5's margin at the one sample q*
+            margin = abs(self.det_gain(self.q_star)) / abs(self.gains.ke) ** self._m
+            if not margin > A5_MARGIN:
+                reasons.append(("A5", f"|det K(q_u*)|/|ke|^m = {margin:.3g} <= {A5_MARGIN:g}"))
         w_md = np.linalg.eigvalsh(self.desired_inertia(self.q_star))
         if not w_md[0] / max(abs(w_md[-1]), SCALE_FLOOR) > 0:
             reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
