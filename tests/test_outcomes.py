@@ -370,3 +370,28 @@ def test_the_tuner_does_not_warn_about_its_candidates(incline):
         )
         pp.PIDPBC(incline, res.gains, np.zeros(2))  # public construction: stabilising
     assert res.decay_rate > 0
+
+
+class _Free:
+    """A controller of the protocol with zero torque and a set point given at construction."""
+
+    state_size = 0
+
+    def __init__(self, robot, q_star):
+        self.robot, self.q_star = robot, q_star
+
+    def initial_state(self, q0, v0):
+        return np.zeros(0)
+
+    def control(self, q, v, xi):
+        return np.zeros(self.robot.m), np.zeros(0)
+
+
+def test_a_controller_without_a_set_point(incline):
+    """None (or the wrong size) is refused by name; NaN entries mean "no set point": the run
+    is simulated and never counts as converged."""
+    for bad in (None, [0.0], "zero"):
+        with pytest.raises(pp.ConfigurationError, match=r"ctrl.q_star must be the set point"):
+            pp.simulate(_Free(incline, bad), [0.1, 0.0], t_final=0.1)
+    traj = pp.simulate(_Free(incline, np.full(2, np.nan)), [0.1, 0.0], t_final=0.1)
+    assert traj.success and not traj.converged and traj.convergence().converged is None

@@ -295,7 +295,9 @@ def check_controller(ctrl: object, what: str = "ctrl") -> None:
     """Raise :class:`~pidpbc_pin.ConfigurationError` naming each missing required member.
 
     Checks presence and that ``initial_state`` and ``control`` are callable, ``state_size``
-    a non-negative integer and ``robot`` has ``n``, ``s``, ``m``.
+    a non-negative integer, ``robot`` has ``n``, ``s``, ``m`` and ``q_star`` is n numbers
+    (NaN entries allowed: a controller without a set point, whose runs never count as
+    converged).
     """
     if ctrl is None:
         raise ConfigurationError(
@@ -322,3 +324,14 @@ def check_controller(ctrl: object, what: str = "ctrl") -> None:
                 f"{what}.robot ({type(robot).__name__}) has no {name!r}; expected a "
                 "pidpbc_pin.Robot"
             )
+    q_star = cast("Controller", ctrl).q_star
+    try:
+        shape = np.shape(np.asarray(q_star, dtype=float))
+    except (TypeError, ValueError):
+        shape = None
+    if shape != (robot.n,):
+        raise ConfigurationError(
+            f"{what}.q_star must be the set point, {robot.n} numbers in the order "
+            f"{tuple(robot.coordinate_names)}; got {q_star!r:.60} (a controller without a "
+            "set point may give NaN entries: Trajectory.converged is then False)"
+        )
