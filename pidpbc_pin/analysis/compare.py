@@ -122,8 +122,6 @@ class Scenarios:
         t_final: duration of the nominal and robustness runs [s]: with ``horizon="auto"``
             the shortest, each controller running for :func:`horizon` (at least this, at
             most ``max_t_final``); with ``horizon="fixed"`` exactly this for every one.
-        horizon: ``"auto"`` (default) or ``"fixed"``, see ``t_final``.
-        max_t_final: the longest horizon ``"auto"`` gives [s] (default :data:`HORIZON_CAP`).
         grid: the basin map's grid (as for :func:`~pidpbc_pin.basin_map`), or ``None``
             (no basin column).
         basin_t_final: duration of the basin runs [s] (default: each controller's horizon).
@@ -147,12 +145,12 @@ class Scenarios:
             test with this tolerance).
         seed: seed of the region samples and the noise.
         n_jobs: worker processes of the batches (``simulate_many``).
+        horizon: ``"auto"`` (default) or ``"fixed"``, see ``t_final``.
+        max_t_final: the longest horizon ``"auto"`` gives [s] (default :data:`HORIZON_CAP`).
     """
 
     q0: np.ndarray
     t_final: float = 10.0
-    horizon: str = "auto"
-    max_t_final: float = HORIZON_CAP
     grid: GridLike | None = None
     basin_t_final: float | None = None
     domain: DomainLike = None
@@ -166,6 +164,8 @@ class Scenarios:
     robust_tolerance: float = 0.05
     seed: int = 0
     n_jobs: int = 1
+    horizon: str = "auto"
+    max_t_final: float = HORIZON_CAP
 
     def __post_init__(self) -> None:
         try:
