@@ -31,13 +31,14 @@ import math
 import os
 import sys
 import time
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
 
-from .errors import GainError, NotInClassError, PidPbcError
+from .errors import GainError, GainWarning, NotInClassError, PidPbcError
 from .errors import UsageError as _Usage
 
 if TYPE_CHECKING:
@@ -383,15 +384,22 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         kw["derivative_filter"] = tuple(args.filtered)
     if args.equilibrium_tol is not None:
         kw["equilibrium_tol"] = args.equilibrium_tol
-    ctrl = PIDPBC(
-        robot,
-        gains,
-        q_star,
-        cancel_potential=not args.no_cancel,
-        derivative=derivative,
-        assumption_tol=args.tol,
-        **kw,
-    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", GainWarning)
+        ctrl = PIDPBC(
+            robot,
+            gains,
+            q_star,
+            cancel_potential=not args.no_cancel,
+            derivative=derivative,
+            assumption_tol=args.tol,
+            **kw,
+        )
+    for w in caught:  # the gains' warning on one line of stderr; any other as Python shows it
+        if issubclass(w.category, GainWarning):
+            _warn(" ".join(str(w.message).split()))
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if isinstance(q_star, str):
         print(f"{robot.name}: {ctrl.equilibrium_note}")
     q0 = ctrl.q_star.copy() if q0_given is None else q0_given

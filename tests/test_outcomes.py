@@ -395,3 +395,13 @@ def test_a_controller_without_a_set_point(incline):
             pp.simulate(_Free(incline, bad), [0.1, 0.0], t_final=0.1)
     traj = pp.simulate(_Free(incline, np.full(2, np.nan)), [0.1, 0.0], t_final=0.1)
     assert traj.success and not traj.converged and traj.convergence().converged is None
+
+
+def test_cli_prints_the_gain_warning_on_one_line(capsys, tmp_path):
+    args = ["simulate", SEC.model, "--gains", "ke=1,ka=1,ku=2", "--q-star", "0", "0"]
+    args += ["--q0", "0.1", "0", "--t-final", "0.5", "--quiet", "--out", str(tmp_path)]
+    code = cli.main(args)
+    out, err = capsys.readouterr()
+    assert code == cli.EXIT_NOT_CONVERGED and "did not converge" in out
+    (line,) = [x for x in err.splitlines() if "GainWarning" in x or "fail A7" in x]
+    assert line.startswith("pidpbc: warning: PIDPBC(") and "pole at +7.21 1/s" in line
