@@ -189,6 +189,11 @@ def _closed_loops(robot):
     plant = pp.Robot.from_urdf(damped, actuated=["cart"])
     assert plant.damping_coefficients[0] == 0.005
     paper = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
+    # deliberately bad gains for the runs that stop: PIDPBC(...) says so
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        singular = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2))
+    with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
+        runaway = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
     return {
         "sec_6_2_setpoint_jump": (paper, Q0, {"setpoints": [(5.0, [-0.3])], "n_out": 1001}),
         "crane": (
@@ -202,16 +207,8 @@ def _closed_loops(robot):
             {"plant": plant, "disturbance": np.array([0.01]), "t_final": 4.0},
         ),
         "lqr": (pp.LQR(robot, np.zeros(2)), np.array([0.2, -0.1]), {"t_final": 3.0}),
-        "singular_gain_stop": (
-            pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2)),
-            Q0,
-            {"t_final": 5.0},
-        ),
-        "diverged_stop": (
-            pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2)),
-            Q0,
-            {"t_final": 20.0, "max_state_norm": 1e3},
-        ),
+        "singular_gain_stop": (singular, Q0, {"t_final": 5.0}),
+        "diverged_stop": (runaway, Q0, {"t_final": 20.0, "max_state_norm": 1e3}),
     }
 
 

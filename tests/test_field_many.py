@@ -15,6 +15,8 @@ tests/test_fused_field.py.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -36,7 +38,11 @@ def _pidpbc(name):
     if name == "cart_pendulum_incline":
         return pp.SEC_6_2.controller()
     robot = pp.load_model(name)
-    return pp.PIDPBC(robot, CRANE_GAINS, np.zeros(robot.n), check_class=False)
+    # the crane's gains on every model: the field's arithmetic is tested, not stability
+    # (on the pendulums they fail A7: the GainWarning is expected, and kept quiet)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pp.GainWarning)
+        return pp.PIDPBC(robot, CRANE_GAINS, np.zeros(robot.n), check_class=False)
 
 
 def _lqr(name):

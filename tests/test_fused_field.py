@@ -15,6 +15,7 @@ from __future__ import annotations
 import inspect
 import math
 import pickle
+import warnings
 
 import numpy as np
 import pinocchio as pin
@@ -111,7 +112,11 @@ def _controller(name):
     robot = pp.load_model(name)
     if name == "cart_pendulum_incline":
         return pp.SEC_6_2.controller()
-    return pp.PIDPBC(robot, CRANE_GAINS, np.zeros(robot.n), check_class=False)
+    # the crane's gains on every model: the field's arithmetic is tested, not stability
+    # (on the pendulums they fail A7: the GainWarning is expected, and kept quiet)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pp.GainWarning)
+        return pp.PIDPBC(robot, CRANE_GAINS, np.zeros(robot.n), check_class=False)
 
 
 def _loop(ctrl, q0, setpoints=(), **changes):
