@@ -23,6 +23,10 @@ import pidpbc_pin as pp
 from pidpbc_pin import _equilibrium, cli
 from pidpbc_pin.errors import ConfigurationError, EquilibriumError, full_precision
 
+# The gains here only serve to build controllers at the equilibria found; whether they
+# stabilise them is tested elsewhere.
+pytestmark = pytest.mark.filterwarnings("ignore::pidpbc_pin.errors.GainWarning")
+
 DATA = Path(__file__).parent / "data" / "urdf"
 GAINS = pp.Gains(ke=2.0, ka=3.0, ku=-7.0, KP=1.0, KI=2.0, KD=0.3)
 #: the CAD file's assumptions need this tolerance (its centres of mass are 48 um off)

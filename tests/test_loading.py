@@ -32,6 +32,11 @@ from pidpbc_pin.errors import (
 from pidpbc_pin.robot import INERTIA_RTOL
 from pidpbc_pin.validation import MAX_SAMPLES
 
+# The gains here only exercise loading, they are not chosen to stabilise q*: many fail A7 or
+# leave a pole in the right half plane, which PIDPBC(...) reports as a GainWarning (that
+# warning is tested in test_outcomes.py).
+pytestmark = pytest.mark.filterwarnings("ignore::pidpbc_pin.errors.GainWarning")
+
 DATA = Path(__file__).parent / "data" / "urdf"
 
 #: Dynamics of two loads of the same robot agree to rounding (the same Pinocchio model).
@@ -253,7 +258,8 @@ def test_simulate_writes_every_file_for_a_robot_with_missing_meshes(tmp_path, ca
     with pytest.warns(MeshNotFoundWarning, match="pole.stl"):
         code = cli.main(argv)
     out, err = capsys.readouterr()
-    assert code == cli.EXIT_OK, err
+    # 0.1 s from q(0) = (0.02, 0) does not reach q*: every file is written, and exit 1 says so
+    assert code == cli.EXIT_NOT_CONVERGED and "did not converge" in out, err
     for suffix in (".html", ".npz", ".csv", "_trajectory.png", "_lyapunov.png"):
         assert (tmp_path / f"missing_mesh{suffix}").stat().st_size > 0, suffix
 
