@@ -64,7 +64,7 @@ def _names(folder: Path) -> list[str]:
 
 # ---------------------------------------------------------------------------- FIFO
 @POSIX
-@pytest.mark.parametrize("writer", ["atomic_write", "to_csv", "atomic_path"])
+@pytest.mark.parametrize("writer", ["atomic_write", "to_csv", "atomic_path", "save_npz"])
 def test_a_fifo_is_written_through_and_stays_a_fifo(tmp_path, writer):
     fifo = tmp_path / "pipe"
     os.mkfifo(fifo)
@@ -85,6 +85,11 @@ def test_a_fifo_is_written_through_and_stays_a_fifo(tmp_path, writer):
             assert name == str(fifo)  # no temporary for a FIFO
             Path(name).write_bytes(b"by name\n")
         expected = b"by name\n"
+    elif writer == "save_npz":  # no ".npz" appended to a FIFO's name
+        traj = _traj()
+        traj.save_npz(fifo)
+        traj.save_npz(tmp_path / "check.npz")
+        expected = (tmp_path / "check.npz").read_bytes()
     else:
         traj = _traj()
         traj.to_csv(fifo)
@@ -92,9 +97,17 @@ def test_a_fifo_is_written_through_and_stays_a_fifo(tmp_path, writer):
         expected = (tmp_path / "check.csv").read_bytes()
     reader.join(10.0)
     assert not reader.is_alive(), "the reader got no end of file"
-    assert got == [expected]
+    if writer == "save_npz":  # a stream gets a zip with data descriptors: compare contents
+        assert len(got) == 1
+        (tmp_path / "got.npz").write_bytes(got[0])
+        back, ref = (pp.Trajectory.load_npz(tmp_path / n) for n in ("got.npz", "check.npz"))
+        np.testing.assert_array_equal(back.q, ref.q)
+        assert back.status == ref.status
+        (tmp_path / "got.npz").unlink()
+    else:
+        assert got == [expected]
     assert stat.S_ISFIFO(os.lstat(fifo).st_mode), "the FIFO was replaced"
-    assert _names(tmp_path) in (["pipe"], ["check.csv", "pipe"])
+    assert _names(tmp_path) in (["pipe"], ["check.csv", "pipe"], ["check.npz", "pipe"])
 
 
 # ---------------------------------------------------------------------------- devices
@@ -115,6 +128,7 @@ def test_a_character_device_is_written_through_not_replaced(tmp_path):
     node = _private_node(tmp_path, "/dev/null")
     before = os.lstat(node)
     _traj().to_csv(node)
+    _traj().save_npz(node)  # no "null.npz" beside it
     with atomic_write(node, "wb") as f:
         f.write(b"\0" * 100_000)
     after = os.lstat(node)

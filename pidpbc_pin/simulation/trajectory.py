@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+import stat
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, cast
@@ -592,9 +593,10 @@ class Trajectory:
     def save_npz(self, path: str | os.PathLike[str]) -> None:
         """Write every array and the metadata to a compressed ``.npz`` file.
 
-        ``.npz`` is appended to a name without it (as :func:`numpy.savez` does). The file is
-        written to a temporary name beside it and renamed when complete, so an interrupted
-        save never leaves a truncated file (:func:`pidpbc_pin._files.atomic_write`).
+        ``.npz`` is appended to a name without it (as :func:`numpy.savez` does), unless the
+        target is an existing device or FIFO (``/dev/null``, a pipe), written to as named.
+        A file is written to a temporary name beside it and renamed when complete, so an
+        interrupted save never leaves a truncated file (:func:`pidpbc_pin._files.atomic_write`).
 
         Raises:
             ConfigurationError: ``path`` empty, a folder, or in a missing or unwritable
@@ -603,7 +605,7 @@ class Trajectory:
         from .._files import atomic_write, check_output_path
 
         path = check_output_path(path, "path")
-        if not path.endswith(".npz"):
+        if not path.endswith(".npz") and not _is_stream(path):
             path += ".npz"
         arrays: dict[str, Any] = {
             n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None
@@ -769,6 +771,16 @@ _NPZ_REQUIRED = (
     "nfev",
     "wall_time",
 )
+
+
+def _is_stream(path: str) -> bool:
+    """Whether ``path`` names an existing character device, block device or FIFO (followed
+    through symlinks): such a target keeps its name."""
+    try:
+        mode = os.stat(path).st_mode
+    except OSError:
+        return False
+    return stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISFIFO(mode)
 
 
 def _check_npz_shapes(
