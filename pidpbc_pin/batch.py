@@ -221,6 +221,10 @@ class BatchResult(Result):
 
     def __post_init__(self) -> None:
         # a table made without the column counts no run as converged (never the reverse)
+        if self.converged is None and not hasattr(self.status, "__len__"):
+            raise ConfigurationError(
+                f"status must be a sequence of run statuses, got {type(self.status).__name__}"
+            )
         conv = np.zeros(len(self.status), dtype=bool) if self.converged is None else self.converged
         object.__setattr__(self, "converged", np.asarray(conv, dtype=bool).reshape(-1))
 
