@@ -1,15 +1,15 @@
-"""The continuous controller: the closed loop integrated by a scipy ``OdeSolver``.
+"""The continuous controller: the closed loop integrated by the package's DOP853.
 
 Between set-point changes the closed-loop state :math:`x = (q, \\dot q, \\xi[, w])` is
-integrated by ``scipy.integrate.DOP853`` (default; or another ``method``) stepping on its
-own, with the stop events located by Brent's method on the solver's dense output of the
-step where they change sign, as ``solve_ivp`` does; output samples are read from the dense
-output of the step covering them. The dense output (three more evaluations of the vector
-field a step for DOP853) is built only for the steps that need it. DOP853 runs as
-:class:`~pidpbc_pin.simulation.dop853.LeanDOP853`: scipy's steps, states and dense output
-bit for bit, with a fraction of the NumPy overhead a stage; it keeps the steps with samples
-and writes their rows in one pass (at the end of a segment, or every 128 steps), with the
-extra evaluations of all those steps made together where the field allows it.
+integrated by :class:`~pidpbc_pin.simulation.dop853.Dop853` (default; or a scipy
+``OdeSolver`` named by ``method``) stepping on its own, with the stop events located by
+Brent's method on the solver's dense output of the step where they change sign, as
+``solve_ivp`` does; output samples are read from the dense output of the step covering
+them. The dense output (three more evaluations of the vector field a step for DOP853) is
+built only for the steps that need it; :class:`~pidpbc_pin.simulation.dop853.Dop853`
+keeps the steps with samples and writes their rows in one pass (at the end of a segment,
+or every 128 steps), with the extra evaluations of all those steps made together where the
+field allows it.
 """
 
 from __future__ import annotations
@@ -20,7 +20,11 @@ from typing import TYPE_CHECKING, TypedDict, cast
 
 import numpy as np
 
+from .._lazy import LazyModule
 from .closed_loop import ClosedLoop, Monitor, Stop
+
+#: the package's DOP853, imported (with Numba) when a run first needs it
+_dop853 = LazyModule("pidpbc_pin.simulation.dop853")
 
 if TYPE_CHECKING:
     from scipy.integrate import DenseOutput, OdeSolver
@@ -79,26 +83,19 @@ def pace_stop(
     )
 
 
-#: Whether ``method="DOP853"`` runs :class:`~pidpbc_pin.simulation.dop853.LeanDOP853`
-#: (scipy's own class when False: for comparisons in the tests and benchmarks).
-_LEAN_DOP853 = True
-
-
 def solver_class(method: str) -> type[OdeSolver]:
-    """The scipy OdeSolver class of ``method`` (imported here: scipy.integrate is lazy).
-
-    DOP853 is :class:`~pidpbc_pin.simulation.dop853.LeanDOP853` (the same steps as scipy's
-    class, less overhead), or scipy's class where Numba cannot be imported.
-    """
+    """The solver class of ``method``: the package's
+    :class:`~pidpbc_pin.simulation.dop853.Dop853` for "DOP853" (scipy's public class where
+    Numba cannot be imported), else scipy's public ``OdeSolver`` of that name (imported
+    here: scipy.integrate is lazy)."""
     import scipy.integrate as si
 
-    if method == "DOP853" and _LEAN_DOP853:
+    if method == "DOP853":
         try:
-            from .dop853 import LeanDOP853
+            return cast("type[OdeSolver]", _dop853.Dop853)
         except (ImportError, OSError):  # numba missing or broken: scipy's class serves
             return si.DOP853
-        return LeanDOP853
-    return getattr(si, method)
+    return cast("type[OdeSolver]", getattr(si, method))
 
 
 def _event_root(
@@ -187,7 +184,7 @@ def integrate(
         x_bad = np.array(x0, dtype=float)
         return Stop(monitor.bad_status, t0, x_bad, monitor.bad_what), t0, x0, None, 0
     solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
-    # LeanDOP853 holds the steps with samples and writes their rows in one pass, by the end
+    # Dop853 holds the steps with samples and writes their rows in one pass, by the end
     flush = getattr(solver, "flush_samples", None)
     try:
         return _advance(solver, t0, x0, t_out, out, events, opts, progress, monitor)
@@ -208,7 +205,7 @@ def _advance(
     monitor: Monitor,
 ) -> tuple[Stop | None, float, np.ndarray, float | None, int]:
     """The stepping loop of :func:`integrate` (its arguments and its result)."""
-    # the samples of a step into their rows (LeanDOP853: at its flush), else from its
+    # the samples of a step into their rows (Dop853: at its flush), else from its
     # interpolant
     fill = getattr(solver, "sample_later", None) or (
         lambda ts, k, t_hi, rows: _samples_at_stop(solver.dense_output(), ts, k, t_hi, rows)

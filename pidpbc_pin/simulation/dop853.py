@@ -1,162 +1,307 @@
-"""A lean ``scipy.integrate.DOP853``: scipy's method, steps and numbers, less overhead a stage.
+"""DOP853, the explicit Runge-Kutta method of order 8(5,3) of Dormand and Prince, owned here.
 
-:class:`LeanDOP853` subclasses :class:`scipy.integrate.DOP853` and takes every number of the
-method from it: the Butcher tableau (``A``, ``B``, ``C``), the embedded error estimators
-(``E5``, ``E3``), the three extra stages of the dense output (``A_EXTRA``, ``C_EXTRA``) and the
-interpolant's coefficients (``D``); the step-size rule is scipy's (safety 0.9, factors in
-[0.2, 10], exponent -1/8). What it trims is the NumPy work around the vector field, which at
-the sizes of a robot (a state of a few to a few tens of entries) costs several times the
-arithmetic. Each Runge-Kutta stage
+The engine's continuous runs step with :class:`Dop853`: a self-contained implementation of
+the method as E. Hairer and G. Wanner publish it (E. Hairer, S.P. Norsett, G. Wanner,
+*Solving Ordinary Differential Equations I. Nonstiff Problems*, 2nd ed., Springer 1993,
+Sec. II.5 (the method, from Prince and Dormand 1981), II.4 (step-size control and the
+starting step), II.6 (dense output); and Hairer's Fortran code ``dop853.f``, version of
+25 April 1996, which prints the coefficients). Its own code uses NumPy and Numba only;
+nothing of scipy.
 
-.. math::
+**Coefficients.** The nodes, the Butcher matrix, the weights, the two embedded error
+estimators and the seven coefficients of the dense output are mathematical constants,
+published in the book's code; they are written out below in this module's own layout (the
+rational and :math:`\\sqrt 6` nodes as exact expressions, the rest as the published
+decimals). A table of numbers is a fact, not an expression under copyright; ``dop853.f``
+itself is distributed under Hairer's BSD-style licence, and no line of it or of any other
+implementation is reproduced here. ``tests/test_dop853.py`` checks the tableau against the
+order conditions (order 8 of the weights, 5 and 3 of the estimators, 7 of the interpolant,
+on every rooted tree), so a mistyped digit fails there.
 
-    Y_s = y + h \\sum_{j<s} a_{sj} k_j, \\qquad k_s = f(t + c_s h, Y_s),
-
-is scipy's own product ``np.dot(K[:s].T, a[:s])`` (called as ``ndarray.dot``, the same
-routine) on operands made once, then one compiled call for the scaling and the sum; the
-error norm of DOP853 (Hairer, Norsett, Wanner, *Solving ODEs I*, Ch. II; scipy's form),
-
-.. math::
-
-    \\mathrm{err} = |h| \\frac{\\|e_5\\|^2}{\\sqrt{N (\\|e_5\\|^2 + 0.01 \\|e_3\\|^2)}},
-    \\qquad e_p = \\frac{\\sum_j E_{p,j} k_j}{\\mathrm{atol}
-    + \\mathrm{rtol}\\max(|y|, |y_{new}|)},
-
-is the two products ``np.dot(K.T, E5)``, ``np.dot(K.T, E3)``, one compiled call for the scale
-and the divisions, and the two dot products of ``np.linalg.norm``; the coefficients
-:math:`F` of the 7th-order interpolant (after the same three extra evaluations of the
-vector field) are ``np.dot(D, K)`` and one compiled call, and the interpolant
+**A step** from :math:`(t, y)` of size :math:`h` makes the twelve stages
 
 .. math::
 
-    y(t_{old} + \\theta h) = y_{old} + \\theta (F_0 + (1-\\theta)(F_1 + \\theta (F_2
-    + (1-\\theta)(F_3 + \\dots)))), \\qquad \\theta = (t - t_{old}) / h,
+    k_s = f\\Big(t + c_s h,\\; y + h \\sum_{j<s} a_{sj} k_j\\Big), \\quad s = 1..12,
+    \\qquad y_{new} = y + h \\sum_s b_s k_s,
 
-is evaluated at all the times of a step in one compiled call. Sampling a run
-(:meth:`LeanDOP853.sample_later`) keeps the step that holds samples (K, y_old, y, h); the
-arithmetic of the steps kept, ``np.dot(D, K)`` for each and one compiled call for their
-coefficients and values, runs when the caller flushes (:meth:`LeanDOP853.flush_samples`)
-or 128 steps are kept: the same numbers, without a matrix product and a compiled call
-between every two steps, which also slowed the steps that followed them (measured on the
-Sec. 6.2 run, 1001 samples: the steps took 0.6-0.9 ms more than with 2 samples when each
-step with samples made its own). The three extra evaluations are made in the step, or,
-where the vector field has ``fun.many(ts, Y)`` (the same field at the rows of Y, as the
-engine's fused field has), at the flush for every step kept: stage by stage, scipy's
-product of each step by one stacked ``np.matmul`` (the same BLAS call a block),
-``y_old + dy h`` in one compiled call and one call of ``fun.many`` for all the steps
-(Sec. 6.2, 1001 samples: 3.7 against 6.2 us an extra evaluation).
+with :math:`k_1 = f(t, y)` the last stage of the previous step (FSAL); the error norm of
+DOP853 (HNW I, Sec. II.10, the code's ``ERR``) combines the 5th-order estimate
+:math:`e_5 = \\sum_s E_{5,s} k_s` and the 3rd-order one
+:math:`e_3 = \\sum_s b_s k_s - (\\hat b_1 k_1 + \\hat b_9 k_9 + \\hat b_{12} k_{12})`:
 
-Why the sums stay in NumPy's products: the error estimate is a difference of nearly equal
-stage sums (at rtol = 1e-9 its terms are about 1e9 times the result), so a sum taken in
-another order than BLAS's changes it by about 1e-7 relative, and with it every later step
-size and state. The element-wise work is compiled with the same operations in the same
-order (IEEE arithmetic, no fused multiply-add), so steps, ``nfev``, states and dense output
-are scipy's bit for bit. Only real (float64), non-vectorised problems take this path;
-anything else runs scipy's own code.
+.. math::
+
+    \\mathrm{err} = |h| \\frac{S_5}{\\sqrt{N (S_5 + 0.01 S_3)}}, \\qquad
+    S_p = \\sum_i \\Big(\\frac{e_{p,i}}{sc_i}\\Big)^2, \\qquad
+    sc_i = \\mathrm{atol}_i + \\mathrm{rtol} \\max(|y_i|, |y_{new,i}|).
+
+The step is accepted when err < 1 and the next size is
+:math:`h_{new} = h \\min(10, \\max(0.2, 0.9\\, \\mathrm{err}^{-1/8}))` (HNW I, eq. (4.13)
+with safety 0.9 as in ``dop853.f``; the bounds [0.2, 10] are those of scipy's
+``solve_ivp``, which the engine used before, where ``dop853.f``'s defaults are [0.333, 6]),
+capped at h after a rejection; a rejected step is retried with the factor
+:math:`\\max(0.2, 0.9\\, \\mathrm{err}^{-1/8})` (0.2 when err is NaN). The 13th evaluation
+:math:`f(t + h, y_{new})` is made only once a step is accepted (as in ``dop853.f``), so a
+rejected attempt costs 11 evaluations. A step size below 10 ulps of t fails the run. The
+first step is HNW's starting-step algorithm (Sec. II.4) with RMS norms and exponent 1/8.
+
+**Dense output** of order 7 (HNW I, Sec. II.6): three more stages
+:math:`k_{14..16}` at :math:`c = 0.1, 0.2, 7/9` from :math:`k_1..k_{13}` (:math:`k_{13} =
+f(t+h, y_{new})`), and with :math:`\\theta = (t - t_{old})/h`, :math:`\\bar\\theta = 1-\\theta`
+
+.. math::
+
+    y(\\theta) = y_{old} + \\theta(F_0 + \\bar\\theta(F_1 + \\theta(F_2 + \\bar\\theta(F_3 +
+    \\theta(F_4 + \\bar\\theta(F_5 + \\theta F_6)))))),
+
+:math:`F_0 = y_{new} - y_{old}`, :math:`F_1 = h k_1 - F_0`,
+:math:`F_2 = 2F_0 - h(k_1 + k_{13})`, :math:`F_{3+r} = h \\sum_s d_{rs} k_s`.
+
+**Cost.** The vector field is a Python callable (Pinocchio's calls), so the loop over the
+stages is Python and each stage's arithmetic one compiled call (the stage state, the
+weights, the error norm, the interpolant); sums run in a fixed order with plain IEEE
+operations, so a run gives the same bits in every process. Sampling
+(:meth:`Dop853.sample_later`) keeps the steps that hold samples and writes their rows at
+:meth:`Dop853.flush_samples` (or every :attr:`_Pending.CAPACITY` steps), with the three
+extra stages of all the steps held made by one call of ``fun.many(ts, Y)`` a stage where
+the field has it (the engine's fused field does).
 """
 
 from __future__ import annotations
 
 import bisect
 import math
+import warnings
 from collections.abc import Callable
-from typing import Any, cast
+from typing import Any
 
+import numba
 import numpy as np
-from scipy.integrate import DOP853
-from scipy.integrate._ivp.dop853_coefficients import N_STAGES
-from scipy.integrate._ivp.rk import MAX_FACTOR, MIN_FACTOR, SAFETY, Dop853DenseOutput
 
-from .._kernels_numba import _inline, _njit
+from ..errors import PidPbcWarning
 
-__all__ = ["LeanDOP853", "LeanDop853DenseOutput"]
+__all__ = ["Dop853", "Dop853Interpolant"]
+
+
+def _njit(fn: Callable[..., Any]) -> Any:
+    """``numba.njit(cache=True)``, without the cache where Numba has nowhere to write it."""
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return numba.njit(fn)
+
+
+# ------------------------------------------------------------------ the tableau
+# Stages 0..11 are the method's twelve, 12 is f(t + h, y_new), 13..15 the dense output's.
+_S6 = math.sqrt(6.0)
+C = np.array(
+    [0.0, 4 * (6 - _S6) / 270, (6 - _S6) / 45, (6 - _S6) / 30, (6 + _S6) / 30, 1 / 3, 1 / 4,
+     4 / 13, 127 / 195, 3 / 5, 6 / 7, 1.0, 1.0, 1 / 10, 1 / 5, 7 / 9]
+)  # fmt: skip
+A = np.zeros((16, 16))
+_ROWS = {  # row s: {column j: a_sj} (0-based stages)
+    1: {0: 5.26001519587677318785587544488e-2},
+    2: {0: 1.97250569845378994544595329183e-2, 1: 5.91751709536136983633785987549e-2},
+    3: {0: 2.95875854768068491816892993775e-2, 2: 8.87627564304205475450678981324e-2},
+    4: {0: 2.41365134159266685502369798665e-1, 2: -8.84549479328286085344864962717e-1,
+        3: 9.24834003261792003115737966543e-1},
+    5: {0: 1 / 27, 3: 1.70828608729473871279604482173e-1, 4: 1.25467687566822425016691814123e-1},
+    6: {0: 19 / 512, 3: 1.70252211019544039314978060272e-1,
+        4: 6.02165389804559606850219397283e-2, 5: -9 / 512},
+    7: {0: 3.70920001185047927108779319836e-2, 3: 1.70383925712239993810214054705e-1,
+        4: 1.07262030446373284651809199168e-1, 5: -1.53194377486244017527936158236e-2,
+        6: 8.27378916381402288758473766002e-3},
+    8: {0: 6.24110958716075717114429577812e-1, 3: -3.36089262944694129406857109825e0,
+        4: -8.68219346841726006818189891453e-1, 5: 2.75920996994467083049415600797e1,
+        6: 2.01540675504778934086186788979e1, 7: -4.34898841810699588477366255144e1},
+    9: {0: 4.77662536438264365890433908527e-1, 3: -2.48811461997166764192642586468e0,
+        4: -5.90290826836842996371446475743e-1, 5: 2.12300514481811942347288949897e1,
+        6: 1.52792336328824235832596922938e1, 7: -3.32882109689848629194453265587e1,
+        8: -2.03312017085086261358222928593e-2},
+    10: {0: -9.3714243008598732571704021658e-1, 3: 5.18637242884406370830023853209e0,
+         4: 1.09143734899672957818500254654e0, 5: -8.14978701074692612513997267357e0,
+         6: -1.85200656599969598641566180701e1, 7: 2.27394870993505042818970056734e1,
+         8: 2.49360555267965238987089396762e0, 9: -3.0467644718982195003823669022e0},
+    11: {0: 2.27331014751653820792359768449e0, 3: -1.05344954667372501984066689879e1,
+         4: -2.00087205822486249909675718444e0, 5: -1.79589318631187989172765950534e1,
+         6: 2.79488845294199600508499808837e1, 7: -2.85899827713502369474065508674e0,
+         8: -8.87285693353062954433549289258e0, 9: 1.23605671757943030647266201528e1,
+         10: 6.43392746015763530355970484046e-1},
+    13: {0: 5.61675022830479523392909219681e-2, 6: 2.53500210216624811088794765333e-1,
+         7: -2.46239037470802489917441475441e-1, 8: -1.24191423263816360469010140626e-1,
+         9: 1.5329179827876569731206322685e-1, 10: 8.20105229563468988491666602057e-3,
+         11: 7.56789766054569976138603589584e-3, 12: -8.298e-3},
+    14: {0: 3.18346481635021405060768473261e-2, 5: 2.83009096723667755288322961402e-2,
+         6: 5.35419883074385676223797384372e-2, 7: -5.49237485713909884646569340306e-2,
+         10: -1.08347328697249322858509316994e-4, 11: 3.82571090835658412954920192323e-4,
+         12: -3.40465008687404560802977114492e-4, 13: 1.41312443674632500278074618366e-1},
+    15: {0: -4.28896301583791923408573538692e-1, 5: -4.69762141536116384314449447206e0,
+         6: 7.68342119606259904184240953878e0, 7: 4.06898981839711007970213554331e0,
+         8: 3.56727187455281109270669543021e-1, 12: -1.39902416515901462129418009734e-3,
+         13: 2.9475147891527723389556272149e0, 14: -9.15095847217987001081870187138e0},
+}  # fmt: skip
+for _s, _row in _ROWS.items():
+    for _j, _a in _row.items():
+        A[_s, _j] = _a
+#: weights b (order 8), 5th-order error weights E5 (stages 0..11)
+B = np.zeros(12)
+E5 = np.zeros(12)
+for _j, _b, _e in (
+    (0, 5.42937341165687622380535766363e-2, 0.1312004499419488073250102996e-01),
+    (5, 4.45031289275240888144113950566e0, -0.1225156446376204440720569753e01),
+    (6, 1.89151789931450038304281599044e0, -0.4957589496572501915214079952e00),
+    (7, -5.8012039600105847814672114227e0, 0.1664377182454986536961530415e01),
+    (8, 3.1116436695781989440891606237e-1, -0.3503288487499736816886487290e00),
+    (9, -1.52160949662516078556178806805e-1, 0.3341791187130174790297318841e00),
+    (10, 2.01365400804030348374776537501e-1, 0.8192320648511571246570742613e-01),
+    (11, 4.47106157277725905176885569043e-2, -0.2235530786388629525884427845e-01),
+):
+    B[_j], E5[_j] = _b, _e
+A[12, :12] = B  # the 13th stage is the step's end
+#: the 3rd-order solution's weights (stages 0, 8, 11): e3 = sum b k - (these) k
+BHH = np.array(
+    [0.244094488188976377952755905512, 0.733846688281611857341361741547, 0.0220588235294117647058823529412]
+)  # fmt: skip
+#: the interpolant's F_3..F_6 = h D @ k (stages 0..15)
+D = np.zeros((4, 16))
+for _r, _cols in enumerate(
+    (
+        (-0.84289382761090128651353491142e01, 0.56671495351937776962531783590e00,
+         -0.30689499459498916912797304727e01, 0.23846676565120698287728149680e01,
+         0.21170345824450282767155149946e01, -0.87139158377797299206789907490e00,
+         0.22404374302607882758541771650e01, 0.63157877876946881815570249290e00,
+         -0.88990336451333310820698117400e-01, 0.18148505520854727256656404962e02,
+         -0.91946323924783554000451984436e01, -0.44360363875948939664310572000e01),
+        (0.10427508642579134603413151009e02, 0.24228349177525818288430175319e03,
+         0.16520045171727028198505394887e03, -0.37454675472269020279518312152e03,
+         -0.22113666853125306036270938578e02, 0.77334326684722638389603898808e01,
+         -0.30674084731089398182061213626e02, -0.93321305264302278729567221706e01,
+         0.15697238121770843886131091075e02, -0.31139403219565177677282850411e02,
+         -0.93529243588444783865713862664e01, 0.35816841486394083752465898540e02),
+        (0.19985053242002433820987653617e02, -0.38703730874935176555105901742e03,
+         -0.18917813819516756882830838328e03, 0.52780815920542364900561016686e03,
+         -0.11573902539959630126141871134e02, 0.68812326946963000169666922661e01,
+         -0.10006050966910838403183860980e01, 0.77771377980534432092869265740e00,
+         -0.27782057523535084065932004339e01, -0.60196695231264120758267380846e02,
+         0.84320405506677161018159903784e02, 0.11992291136182789328035130030e02),
+        (-0.25693933462703749003312586129e02, -0.15418974869023643374053993627e03,
+         -0.23152937917604549567536039109e03, 0.35763911791061412378285349910e03,
+         0.93405324183624310003907691704e02, -0.37458323136451633156875139351e02,
+         0.10409964950896230045147246184e03, 0.29840293426660503123344363579e02,
+         -0.43533456590011143754432175058e02, 0.96324553959188282948394950600e02,
+         -0.39177261675615439165231486172e02, -0.14972683625798562581422125276e03),
+    )
+):  # fmt: skip
+    D[_r, [0, *range(5, 16)]] = _cols
+
+SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0
+#: the error estimator's order is 7: factors err**(-1/8)
+EXPONENT = -1.0 / 8.0
+TOO_SMALL_STEP = "Required step size is less than spacing between numbers."
+_STAGES = [(s, float(C[s])) for s in range(1, 12)]
+_EXTRA = [(s, float(C[s])) for s in range(13, 16)]
+
+
+# ------------------------------------------------------------------ compiled arithmetic
+@_njit
+def _stage(K, s, f, y, h):  # pragma: no cover - compiled
+    """K[s-1] <- f; returns y + h sum_{j<s} a_sj K[j] (a new array)."""
+    n = y.shape[0]
+    out = np.empty(n)
+    for i in range(n):
+        K[s - 1, i] = f[i]
+    for i in range(n):
+        acc = 0.0
+        for j in range(s):
+            a = A[s, j]
+            if a != 0.0:
+                acc += a * K[j, i]
+        out[i] = y[i] + h * acc
+    return out
 
 
 @_njit
-def _add_scaled(dy, h, y):  # pragma: no cover - compiled
-    """dy <- dy h + y in place (scipy's ``y + dy * h``, the same two roundings)."""
-    for i in range(y.shape[0]):
-        dy[i] = dy[i] * h + y[i]
-
-
-@_njit
-def _add_scaled_rows(dy, h, y):  # pragma: no cover - compiled
-    """dy[j] <- dy[j] h[j] + y[j] in place for each row j (:func:`_add_scaled` a row)."""
-    for j in range(y.shape[0]):
-        hj = h[j]
-        for i in range(y.shape[1]):
-            dy[j, i] = dy[j, i] * hj + y[j, i]
-
-
-@_njit
-def _scaled_errors(e5, e3, y, y_new, rtol, atol):  # pragma: no cover - compiled
-    """e5 and e3 divided in place by the step's scale atol + rtol max(|y|, |y_new|)."""
-    for i in range(y.shape[0]):
+def _finish(K, f, y, h, rtol, atol):  # pragma: no cover - compiled
+    """K[11] <- f; (y_new, err): the step's end and DOP853's error norm (module docstring)."""
+    n = y.shape[0]
+    y_new = np.empty(n)
+    s5 = 0.0
+    s3 = 0.0
+    for i in range(n):
+        K[11, i] = f[i]
+    for i in range(n):
+        acc = 0.0
+        e5 = 0.0
+        for j in range(12):
+            k = K[j, i]
+            if B[j] != 0.0:
+                acc += B[j] * k
+                e5 += E5[j] * k
+        e3 = acc - (BHH[0] * K[0, i] + BHH[1] * K[8, i] + BHH[2] * K[11, i])
+        y_new[i] = y[i] + h * acc
         ay = abs(y[i])
         an = abs(y_new[i])
-        big = ay if ay > an else an
-        if ay != ay:  # NaN propagates, as np.maximum does
-            big = ay
-        scale = atol[i] + big * rtol
-        e5[i] /= scale
-        e3[i] /= scale
+        sc = atol[i] + rtol * (ay if ay >= an else an)
+        s5 += (e5 / sc) ** 2
+        s3 += (e3 / sc) ** 2
+    deno = s5 + 0.01 * s3
+    if deno <= 0.0:
+        return y_new, 0.0
+    return y_new, abs(h) * s5 / math.sqrt(n * deno)
 
 
-@_inline
-def _coefficients(F, DK, K, h, y_old, y):  # pragma: no cover - compiled
-    """The interpolant's coefficients F (rows: powers) in place, from DK = D @ K (4, n), the
-    step's stages K (f_old = K[0], f = K[N_STAGES]) and its ends: scipy's arithmetic."""
+@_njit
+def _coefficients(F, K, h, y_old, y):  # pragma: no cover - compiled
+    """The interpolant's F_0..F_6 (rows of F) from the stages K (16 rows) and the ends."""
     for i in range(y.shape[0]):
         dy = y[i] - y_old[i]
         F[0, i] = dy
         F[1, i] = h * K[0, i] - dy
-        F[2, i] = 2 * dy - h * (K[N_STAGES, i] + K[0, i])
-        for r in range(DK.shape[0]):
-            F[3 + r, i] = h * DK[r, i]
+        F[2, i] = 2.0 * dy - h * (K[12, i] + K[0, i])
+        for r in range(4):
+            acc = 0.0
+            for j in range(16):
+                d = D[r, j]
+                if d != 0.0:
+                    acc += d * K[j, i]
+            F[3 + r, i] = h * acc
 
 
 @_njit
-def _dense_coefficients(F, DK, K, h, y_old, y):  # pragma: no cover - compiled
-    """:func:`_coefficients` as an entry point (the interpolant of ``dense_output()``)."""
-    _coefficients(F, DK, K, h, y_old, y)
-
-
-@_inline
-def _interpolant(F, y_old, x, i):  # pragma: no cover - compiled
-    """Component i of the interpolant at x = (t - t_old) / h (scipy's nested form)."""
-    p = F.shape[0]
-    acc = 0.0
-    for r in range(p):
-        acc += F[p - 1 - r, i]
-        if r % 2 == 0:
-            acc *= x
-        else:
-            acc *= 1 - x
-    return acc + y_old[i]
+def _value(F, y_old, x, i):  # pragma: no cover - compiled
+    """Component i of the interpolant at theta = x (the nested form of the docstring)."""
+    x1 = 1.0 - x
+    acc = F[6, i]
+    for r in range(5, -1, -1):
+        acc = F[r, i] + (x if r % 2 == 0 else x1) * acc
+    return y_old[i] + x * acc
 
 
 @_njit
 def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
-    """The interpolant at the times ts, as an (n, len(ts)) array (scipy's nested form)."""
+    """The interpolant at the times ts, as an (n, len(ts)) array."""
     n = y_old.shape[0]
     out = np.empty((n, ts.shape[0]))
     for k in range(ts.shape[0]):
         x = (ts[k] - t_old) / h
         for i in range(n):
-            out[i, k] = _interpolant(F, y_old, x, i)
+            out[i, k] = _value(F, y_old, x, i)
     return out
 
 
 @_njit
-def _keep(P, S, m, K, y_old, y, h, t_old, k, j):  # pragma: no cover - compiled
-    """Step m held: P[m] = (K, y_old, y) by rows, S[m] = (h, t_old, k, j)."""
-    nk = K.shape[0]
-    for r in range(nk):
-        for i in range(K.shape[1]):
+def _keep(P, S, m, K, f_new, y_old, y, h, t_old, k, j, rows):  # pragma: no cover - compiled
+    """Block m of the steps held: P[m] = (K[:rows], f_new, ..., y_old, y), S[m] = (h, t_old,
+    k, j); ``rows`` = 12 (the extra stages made later) or 16 (made already, in K)."""
+    n = y.shape[0]
+    for r in range(rows):
+        for i in range(n):
             P[m, r, i] = K[r, i]
-    for i in range(y.shape[0]):
-        P[m, nk, i] = y_old[i]
-        P[m, nk + 1, i] = y[i]
+    for i in range(n):
+        P[m, 12, i] = f_new[i]
+        P[m, 16, i] = y_old[i]
+        P[m, 17, i] = y[i]
     S[m, 0] = h
     S[m, 1] = t_old
     S[m, 2] = k
@@ -164,283 +309,291 @@ def _keep(P, S, m, K, y_old, y, h, t_old, k, j):  # pragma: no cover - compiled
 
 
 @_njit
-def _fill_steps(DK, P, S, t_out, out):  # pragma: no cover - compiled
-    """The samples of several steps: for step j, P[j] holds its stages K (rows 0 to 15),
-    y_old and y (rows 16, 17), DK[j] = D @ K and S[j] = (h, t_old, k, k_end) (the rows as
-    exact floats); out[k:k_end] are its interpolant (as :func:`_dense_values`) at
-    t_out[k:k_end]."""
+def _stage_rows(P, S, s):  # pragma: no cover - compiled
+    """Stage s's state of every block held: y_old + h sum_{j<s} a_sj K[j], as (m, n)."""
+    m, n = P.shape[0], P.shape[2]
+    out = np.empty((m, n))
+    for b in range(m):
+        h = S[b, 0]
+        for i in range(n):
+            acc = 0.0
+            for j in range(s):
+                a = A[s, j]
+                if a != 0.0:
+                    acc += a * P[b, j, i]
+            out[b, i] = P[b, 16, i] + h * acc
+    return out
+
+
+@_njit
+def _fill_steps(P, S, t_out, out):  # pragma: no cover - compiled
+    """out[k:k_end] <- the interpolant of block b at t_out[k:k_end], for every block."""
     n = P.shape[2]
-    F = np.empty((DK.shape[1] + 3, n))
-    row = P.shape[1] - 2
-    for j in range(P.shape[0]):
-        h, t_old = S[j, 0], S[j, 1]
-        y_old = P[j, row]
-        _coefficients(F, DK[j], P[j], h, y_old, P[j, row + 1])
-        for k in range(int(S[j, 2]), int(S[j, 3])):
-            x = (t_out[k] - t_old) / h  # h = t - t_old, scipy's DenseOutput.h
+    F = np.empty((7, n))
+    for b in range(P.shape[0]):
+        h, t_old = S[b, 0], S[b, 1]
+        _coefficients(F, P[b], h, P[b, 16], P[b, 17])
+        for k in range(int(S[b, 2]), int(S[b, 3])):
+            x = (t_out[k] - t_old) / h
             for i in range(n):
-                out[k, i] = _interpolant(F, y_old, x, i)
+                out[k, i] = _value(F, P[b, 16], x, i)
 
 
-class LeanDop853DenseOutput(Dop853DenseOutput):
-    """scipy's DOP853 interpolant over one step, evaluated by one compiled call.
+# ------------------------------------------------------------------ the solver
+class Dop853Interpolant:
+    """The 7th-order interpolant of one step over [t_old, t]: ``sol(t)`` gives the state
+    (n,) at a scalar t and the states (n, k) at times (k,)."""
 
-    ``sol(t)`` for a scalar t gives the state (n,), for times (k,) the states (n, k), as
-    scipy's; the values are those of :class:`scipy.integrate._ivp.rk.Dop853DenseOutput`.
+    def __init__(self, t_old: float, t: float, y_old: np.ndarray, F: np.ndarray) -> None:
+        self.t_old, self.t, self.h = t_old, t, t - t_old
+        self.t_min, self.t_max = min(t_old, t), max(t_old, t)
+        self.y_old, self.F = y_old, F
+
+    def __call__(self, t: Any) -> np.ndarray:
+        ts = np.asarray(t, dtype=float)
+        if ts.ndim > 1:
+            raise ValueError("`t` must be a float or a 1-D array.")
+        times = np.atleast_1d(ts)
+        if self.h == 0:  # a step of length 0: the state itself
+            vals = np.repeat(self.y_old[:, None], times.size, axis=1)
+        else:
+            vals = _dense_values(self.F, self.y_old, self.t_old, self.h, times)
+        return vals[:, 0] if ts.ndim == 0 else vals
+
+
+class Dop853:
+    """DOP853 with step-size control and dense output (see the module docstring).
+
+    ``Dop853(fun, t0, y0, t_bound, *, rtol=1e-3, atol=1e-6, max_step=inf, first_step=None)``
+    for a real system y' = fun(t, y); the attributes and calls of a scipy ``OdeSolver``
+    that the engine uses: ``t``, ``y``, ``t_old``, ``status`` ("running", "finished",
+    "failed"), ``nfev``, ``h_abs`` (the next step size [s]), :meth:`step` (None, or the
+    message of a failure) and :meth:`dense_output` (the step's :class:`Dop853Interpolant`).
     """
 
-    def _call_impl(self, t: np.ndarray) -> np.ndarray:
-        if t.ndim == 0:
-            ts = np.array([float(t)])
-            return _dense_values(self.F, self.y_old, float(self.t_old), float(self.h), ts)[:, 0]
-        ts = np.ascontiguousarray(t, dtype=float)
-        return _dense_values(self.F, self.y_old, float(self.t_old), float(self.h), ts)
-
-
-class LeanDOP853(DOP853):
-    """``scipy.integrate.DOP853`` with the NumPy work around its stages trimmed.
-
-    Same constructor, attributes and results as the parent, bit for bit (identical ``nfev``,
-    accepted and rejected steps, states and dense output); see the module docstring for the
-    equations and for what is done differently. Complex or vectorised problems run the
-    parent's code.
-    """
-
-    t: float
-    y: np.ndarray
-    h_abs: float
-
-    def __init__(self, fun: Any, t0: float, y0: Any, t_bound: float, *args: Any, **kw: Any) -> None:
-        super().__init__(fun, t0, y0, t_bound, *args, **kw)
-        self._raw_fun = fun
-        self._lean = self.y.dtype == np.float64 and not self.vectorized
-        n_st = self.n_stages
-        K = self.K_extended
-        # the operands of scipy's own products, made once: K[:s].T and the rows a[:s]
-        self._kt = [K[:s].T for s in range(K.shape[0] + 1)]
-        self._rows = [np.array(self.A[s, :s], dtype=float) for s in range(n_st)]
-        c = [float(c) for c in self.C]
-        self._stages = [(s, self._kt[s], self._rows[s], c[s]) for s in range(1, n_st)]
-        # the extra stages of the dense output: (row, K[:row].T, a[:row], c)
-        self._extra = [
-            (s, self._kt[s], np.array(a[:s], dtype=float), float(c))
-            for s, (a, c) in enumerate(zip(self.A_EXTRA, self.C_EXTRA, strict=True), n_st + 1)
-        ]
-        # the field at many states (the engine's fused field): the extra stages of the steps
-        # held are then evaluated together, at the flush
-        self._many = getattr(fun, "many", None) if self._lean else None
-        self._pending = _Pending(self.D, self.n, None if self._many is None else self._extra_held)
-        atol = np.asarray(self.atol, dtype=float)
-        self._atol = np.full(self.n, float(atol)) if atol.ndim == 0 else atol.copy()
-        self._rtol = float(self.rtol)
-
-    def _eval(self, t: float, y: np.ndarray) -> np.ndarray:
-        """f(t, y) as a float64 array of y's shape (one count): scipy's ``np.asarray``, and
-        the shape a row of K gives it (a list, or a scalar where n = 1, become (n,))."""
+    def __init__(
+        self,
+        fun: Callable[[float, np.ndarray], Any],
+        t0: float,
+        y0: Any,
+        t_bound: float,
+        max_step: float = math.inf,
+        rtol: float = 1e-3,
+        atol: Any = 1e-6,
+        first_step: float | None = None,
+        **extraneous: Any,
+    ) -> None:
+        if extraneous:
+            raise TypeError(f"unexpected options for DOP853: {sorted(extraneous)}")
+        y = np.array(y0, dtype=float).reshape(-1)  # complex input fails here, by name
+        self.n = n = y.size
+        self.t, self.t_old, self.t_bound, self.y = float(t0), float(t0), float(t_bound), y
+        self.direction = 1.0 if t_bound >= t0 else -1.0
+        if not max_step > 0:
+            raise ValueError("`max_step` must be positive.")
+        self.max_step = float(max_step)
+        if rtol < 100 * np.finfo(float).eps:
+            warnings.warn(f"rtol = {rtol:g} is below 100 eps: raised to it", PidPbcWarning,
+                          stacklevel=2)  # fmt: skip
+            rtol = 100 * np.finfo(float).eps
+        self.rtol = float(rtol)
+        self.atol = np.array(np.broadcast_to(np.asarray(atol, dtype=float), (n,)))
+        if np.any(self.atol < 0):
+            raise ValueError("`atol` must be non-negative.")
+        self.status = "running"
+        self.nfev, self.njev, self.nlu = 0, 0, 0
+        self.fun = self._as_array_field(fun, t0, y)
+        self.f = self.fun(self.t, y)
         self.nfev += 1
-        f = self._raw_fun(t, y)
-        if type(f) is not np.ndarray or f.dtype != np.float64 or f.shape != y.shape:
-            f = np.array(np.broadcast_to(np.asarray(f, dtype=float), y.shape))
-        return f
+        self.K = np.zeros((16, n))  # the stages of the last step (rows as in the tableau)
+        self.f_new = self.f  # f at the end of the last step
+        if first_step is None:
+            self.h_abs = self._initial_step()
+        else:
+            if not (0 < first_step <= abs(t_bound - t0) or (n == 0 or t_bound == t0)):
+                raise ValueError("`first_step` must be positive and at most t_bound - t0.")
+            self.h_abs = float(first_step)
+        self.h_previous = 0.0
+        many = getattr(fun, "many", None)
+        self._many = many if callable(many) else None
+        self._pending = _Pending(n)
+        self._pending.flush = self.flush_samples
 
-    def _rk_step(self, t: float, y: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """The stages of one step into K (last row f(t + h, y_new)); returns (y_new, f_new).
+    def _as_array_field(self, fun: Callable[..., Any], t0: float, y: np.ndarray) -> Any:
+        """``fun`` itself where it returns float64 arrays of y's shape, else a wrapper that
+        makes them (a list, a scalar where n = 1)."""
+        f0 = fun(t0, y.copy())
+        if type(f0) is np.ndarray and f0.dtype == np.float64 and f0.shape == y.shape:
+            return fun
+        shape = y.shape
 
-        Stage s is ``y + np.dot(K[:s].T, a[:s]) * h``, scipy's product and operations; the
-        stage values go straight into K (the same conversion as scipy's ``np.asarray``).
-        """
-        K, fun = self.K, self._raw_fun
-        K[0] = self.f
-        self.nfev += self.n_stages - 1
-        for s, kt, a, c in self._stages:
-            dy = kt.dot(a)
-            _add_scaled(dy, h, y)
-            K[s] = fun(t + c * h, dy)
-        y_new = self._kt[self.n_stages].dot(self.B)
-        _add_scaled(y_new, h, y)
-        f_new = self._eval(t + h, y_new)
-        K[self.n_stages] = f_new
-        return y_new, f_new
+        def as_array(t: float, x: np.ndarray) -> np.ndarray:
+            return np.array(np.broadcast_to(np.asarray(fun(t, x), dtype=float), shape))
 
-    def _error(self, h: float, y: np.ndarray, y_new: np.ndarray) -> float:
-        """DOP853's error norm of the step, as scipy's ``_estimate_error_norm``."""
-        kt = self._kt[self.n_stages + 1]
-        e5, e3 = kt.dot(self.E5), kt.dot(self.E3)
-        _scaled_errors(e5, e3, y, y_new, self._rtol, self._atol)
-        n5 = math.sqrt(e5.dot(e5)) ** 2  # np.linalg.norm(e5) ** 2
-        n3 = math.sqrt(e3.dot(e3)) ** 2
-        if n5 == 0 and n3 == 0:
+        as_array(t0, y.copy())  # raises here, once, where the shape cannot be made
+        return as_array
+
+    def _initial_step(self) -> float:
+        """HNW I, Sec. II.4: h0 = 0.01 |y0| / |f0| (RMS norms scaled by atol + rtol |y0|),
+        one Euler step to estimate f', h1 = (0.01 / max(|f0|, |f'|)) ** (1/8)."""
+        t0, y0, f0, n = self.t, self.y, self.f, self.n
+        span = abs(self.t_bound - t0)
+        if n == 0:
+            return math.inf
+        if span == 0:
             return 0.0
-        return abs(h) * n5 / math.sqrt((n5 + 0.01 * n3) * self.n)
+        scale = self.atol + np.abs(y0) * self.rtol
+        d0 = float(np.sqrt(np.mean((y0 / scale) ** 2)))
+        d1 = float(np.sqrt(np.mean((f0 / scale) ** 2)))
+        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
+        h0 = min(h0, span)
+        f1 = self.fun(t0 + self.direction * h0, y0 + self.direction * h0 * f0)
+        self.nfev += 1
+        d2 = float(np.sqrt(np.mean(((f1 - f0) / scale) ** 2))) / h0
+        if d1 <= 1e-15 and d2 <= 1e-15:
+            h1 = max(1e-6, h0 * 1e-3)
+        else:
+            h1 = (0.01 / max(d1, d2)) ** (-EXPONENT)
+        return min(100 * h0, h1, span, self.max_step)
 
-    def _step_impl(self) -> tuple[bool, str | None]:
-        if not self._lean:
-            return super()._step_impl()
-        t, y = self.t, self.y
-        direction, t_bound, max_step = self.direction, self.t_bound, self.max_step
-        min_step = 10 * abs(math.nextafter(t, direction * math.inf) - t)
-        h_abs = self.h_abs
-        if h_abs > max_step:
-            h_abs = max_step
-        elif h_abs < min_step:
+    @property
+    def step_size(self) -> float | None:
+        """The size of the last step [s] (None before the first)."""
+        return None if self.t == self.t_old else abs(self.t - self.t_old)
+
+    def step(self) -> str | None:
+        """One accepted step (retrying rejected sizes); None, or why the run failed."""
+        if self.status != "running":
+            raise RuntimeError("Attempt to step on a failed or finished solver.")
+        if self.n == 0 or self.t == self.t_bound:
+            self.t_old = self.t = self.t_bound
+            self.status = "finished"
+            return None
+        t, y, fun, K = self.t, self.y, self.fun, self.K
+        d, t_bound = self.direction, self.t_bound
+        rtol, atol = self.rtol, self.atol
+        min_step = 10 * abs(math.nextafter(t, d * math.inf) - t)
+        h_abs = min(self.h_abs, self.max_step)
+        if h_abs < min_step:
             h_abs = min_step
         rejected = False
-        exponent = self.error_exponent
         while True:
             if h_abs < min_step:
-                return False, self.TOO_SMALL_STEP
-            t_new = t + h_abs * direction
-            if direction * (t_new - t_bound) > 0:
+                self.status = "failed"
+                return TOO_SMALL_STEP
+            t_new = t + h_abs * d
+            if d * (t_new - t_bound) > 0:
                 t_new = t_bound
             h = t_new - t
             h_abs = abs(h)
-            y_new, f_new = self._rk_step(t, y, h)
-            err = self._error(h, y, y_new)
+            g = self.f
+            for s, c in _STAGES:
+                g = fun(t + c * h, _stage(K, s, g, y, h))
+            self.nfev += 11
+            y_new, err = _finish(K, g, y, h, rtol, atol)
             if err < 1:
-                factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err**exponent)
-                h_abs *= min(1, factor) if rejected else factor
+                factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err**EXPONENT)
+                h_abs *= min(1.0, factor) if rejected else factor
                 break
-            h_abs *= max(MIN_FACTOR, SAFETY * err**exponent)
+            h_abs *= MIN_FACTOR if err != err else max(MIN_FACTOR, SAFETY * err**EXPONENT)
             rejected = True
-        self.h_previous = h
-        self.y_old = y
-        self.t = t_new
-        self.y = y_new
+        self.f = self.f_new = fun(t_new, y_new)
+        self.nfev += 1
+        self.h_previous, self.t_old, self.t, self.y_old, self.y = h, t, t_new, y, y_new
         self.h_abs = h_abs
-        self.f = f_new
-        return True, None
-
-    def _dense_output_impl(self) -> Dop853DenseOutput:
-        if not self._lean:
-            return super()._dense_output_impl()
-        self._extra_stages()
-        K = self.K_extended
-        F = np.empty((self.D.shape[0] + 3, self.n))
-        _dense_coefficients(F, self.D.dot(K), K, self.h_previous, self.y_old, self.y)
-        return LeanDop853DenseOutput(self.t_old, self.t, self.y_old, F)
+        if d * (t_new - t_bound) >= 0:
+            self.status = "finished"
+        return None
 
     def _extra_stages(self) -> None:
-        """The three extra stages of the dense output into ``K_extended`` (three counts)."""
-        K, h, t_old, y_old = self.K_extended, self.h_previous, self.t_old, self.y_old
-        fun = self._raw_fun
-        self.nfev += len(self._extra)
-        for s, kt, a, c in self._extra:
-            dy = kt.dot(a)
-            _add_scaled(dy, h, y_old)
-            K[s] = fun(t_old + c * h, dy)  # scipy's np.asarray, by the row's assignment
+        """The dense output's stages 13..15 into K (three evaluations), K[12] = f_new."""
+        K, h, t_old, y_old, fun = self.K, self.h_previous, self.t_old, self.y_old, self.fun
+        g = self.f_new
+        for s, c in _EXTRA:
+            g = fun(t_old + c * h, _stage(K, s, g, y_old, h))
+        K[15] = g
+        self.nfev += 3
 
-    def _stages_of_held_step(self) -> None:
-        """The extra stages of the step about to be held: made now, or (with ``fun.many``)
-        counted now and made at the flush with those of the other steps held."""
+    def dense_output(self) -> Dop853Interpolant:
+        """The 7th-order interpolant of the last step (three more evaluations)."""
+        if self.t == self.t_old:
+            return Dop853Interpolant(self.t_old, self.t, self.y.copy(), np.zeros((7, self.n)))
+        self._extra_stages()
+        F = np.empty((7, self.n))
+        _coefficients(F, self.K, self.h_previous, self.y_old, self.y)
+        return Dop853Interpolant(self.t_old, self.t, self.y_old, F)
+
+    # -------------------------------------------------------------- sampling in bulk
+    def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
+        """Rows ``out[j] = y(t_out[j])`` for j = k, k+1, ... while ``t_out[j] <= t_hi``
+        (t_out increasing, inside the last step), written at the next
+        :meth:`flush_samples` (or when the buffer is full; a call into other arrays flushes
+        first). Returns the j after the last row it will write; ``nfev`` counts the three
+        extra evaluations now (made now, or with ``fun.many`` at the flush for every step
+        held). ``t_out`` is read once: keep it unchanged while sampling into it."""
+        pend = self._pending
+        if t_out is not pend.source:
+            pend.read(t_out)
+        j = bisect.bisect_right(pend.times, t_hi, k)
+        if j <= k:
+            return j
+        pend.into(t_out, out)
+        if self.t == self.t_old:
+            out[k:j] = self.y
+            return j
+        rows = 12
         if self._many is None:
             self._extra_stages()
+            rows = 16
         else:
-            self.nfev += len(self._extra)
-
-    def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
-        """The three extra stages of every step held (blocks P (m, 18, n), scalars S (m, 4)
-        of :class:`_Pending`) into their rows 13-15, stage after stage: scipy's product
-        ``np.dot(K[:s].T, a[:s])`` of every step by one stacked ``np.matmul`` (the same BLAS
-        call for each block, so the same bits), ``y_old + dy h`` in one compiled call, and
-        the field at all the steps' stage states in one call of ``fun.many``."""
-        many = cast("Callable[[np.ndarray, np.ndarray], np.ndarray]", self._many)
-        h, t_old = S[:, 0], S[:, 1]
-        y_old = P[:, self.K_extended.shape[0]]
-        for s, _, a, c in self._extra:
-            dy = np.matmul(P[:, :s].transpose(0, 2, 1), a)
-            _add_scaled_rows(dy, h, y_old)
-            P[:, s] = many(t_old + c * h, dy)
-
-    def sample_into(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
-        """The dense output of the last step written into rows: ``out[j] = y(t_out[j])`` for
-        j = k, k+1, ... while ``t_out[j] <= t_hi`` (t_out increasing, inside the step);
-        returns the j after the last one written.
-
-        The values and the evaluations (three, none where no sample falls in the step) are
-        those of ``dense_output()(t_out[j])`` bit for bit, without the interpolant object.
-        """
-        if not self._lean or self.t == self.t_old:
-            return self._sample_scipy(t_out, k, t_hi, out)
-        j = k + int(np.searchsorted(t_out[k:], t_hi, side="right"))
-        if j > k:
-            self._pending.into(t_out, out)
-            self._stages_of_held_step()
-            pend = self._pending
-            pend.hold(self.K_extended, self.y_old, self.y, self.h_previous, self.t_old, k, j)
-            pend.flush()
+            self.nfev += 3
+        m = pend.m
+        _keep(pend.blocks, pend.scalars, m, self.K, self.f_new, self.y_old, self.y,
+              self.h_previous, self.t_old, k, j, rows)  # fmt: skip
+        pend.m = m + 1
+        if pend.m == pend.CAPACITY:
+            self.flush_samples()
         return j
 
-    def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
-        """:meth:`sample_into` with the rows written later: the three extra evaluations of
-        the step now (with ``fun.many``: at the flush, for all the steps held together),
-        the arithmetic (``np.dot(D, K)`` and the interpolant) at the next
-        :meth:`flush_samples` for every step held, one after the other, in one compiled
-        call (a call into other arrays flushes first). Returns the j after the last row it
-        will write; ``nfev`` counts the three evaluations at once. ``t_out`` is read once
-        (keep it unchanged while sampling into it) and ``out`` written at the flush.
-        """
-        pend = self._pending
-        if t_out is not pend.source:  # a new grid (the lean path alone reads one)
-            if not self._lean:
-                return self._sample_scipy(t_out, k, t_hi, out)
-            pend.read(t_out)
-        if self.t == self.t_old:
-            return self._sample_scipy(t_out, k, t_hi, out)
-        j = bisect.bisect_right(pend.times, t_hi, k)
-        if j > k:
-            if out is not pend.out or t_out is not pend.t_out:
-                pend.into(t_out, out)
-            self._stages_of_held_step()
-            # the step held (pend.hold inlined: one compiled call a step)
-            m = pend.m
-            _keep(pend.blocks, pend.scalars, m, self.K_extended, self.y_old, self.y,
-                  self.h_previous, self.t_old, k, j)  # fmt: skip
-            pend.m = m = m + 1
-            if m == pend.CAPACITY:
-                pend.flush()
+    def sample_into(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
+        """:meth:`sample_later` with the rows written at once."""
+        j = self.sample_later(t_out, k, t_hi, out)
+        self.flush_samples()
         return j
 
     def flush_samples(self) -> None:
         """Write the rows of the steps held by :meth:`sample_later`."""
-        self._pending.flush()
-
-    def _sample_scipy(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
-        """The samples of the step from scipy's own ``dense_output()``."""
-        j = k
-        while j < t_out.shape[0] and t_out[j] <= t_hi:
-            j += 1
-        if j > k:
-            out[k:j] = np.asarray(self.dense_output()(t_out[k:j]), dtype=float).T
-        return j
+        pend = self._pending
+        m = pend.m
+        if m == 0:
+            return
+        P, S = pend.blocks[:m], pend.scalars[:m]
+        if self._many is not None:
+            for s, c in _EXTRA:
+                P[:, s] = self._many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
+        _fill_steps(P, S, pend.t_out, pend.out)
+        pend.m = 0
 
 
 class _Pending:
-    """The steps of :meth:`LeanDOP853.sample_later` whose samples are not written yet: per
-    step its stages K and ends (y_old, y) in one (18, n) block and (h, t_old, k, k_end), in
-    arrays made when the first destination is set."""
+    """The steps of :meth:`Dop853.sample_later` whose rows are not written yet: per step its
+    stages and ends (y_old, y) in one (18, n) block and (h, t_old, k, k_end)."""
 
-    #: steps held at most (a flush writes them all; 128 blocks of a state of 6 take 110 kB,
-    #: and a flush's fixed cost, about 45 us with the extra stages, is shared by 128 steps)
+    #: steps held at most (128 blocks of a state of 6 take 110 kB; a flush's fixed cost is
+    #: shared by 128 steps)
     CAPACITY = 128
 
-    def __init__(
-        self,
-        D: np.ndarray,
-        n: int,
-        stages: Callable[[np.ndarray, np.ndarray], None] | None = None,
-    ) -> None:
-        self.D, self.n_k, self.n = D, D.shape[1], n
-        self.stages = stages  # the extra stages of the steps held, made at the flush
-        self.m = 0  # steps held, in the first m entries of:
-        self.blocks = np.empty((0, self.n_k + 2, n))  # (K, y_old, y) a step
-        self.scalars = np.empty((0, 4))  # (h, t_old, k, k_end)
+    def __init__(self, n: int) -> None:
+        self.n, self.m = n, 0  # steps held, in the first m entries of:
+        self.blocks = np.empty((0, 18, n))
+        self.scalars = np.empty((0, 4))
         self.t_out: np.ndarray | None = None  # where the steps held write
         self.out: np.ndarray | None = None
         self.source: np.ndarray | None = None  # the times of sample_later, as floats
         self.times: list[float] = []
+        self.flush: Callable[[], None] = lambda: None
 
     def read(self, t_out: np.ndarray) -> None:
-        """The sample times of :meth:`LeanDOP853.sample_later` as floats (for bisect)."""
         self.source, self.times = t_out, t_out.tolist()
 
     def into(self, t_out: np.ndarray, out: np.ndarray) -> None:
@@ -448,37 +601,6 @@ class _Pending:
         if t_out is not self.t_out or out is not self.out:
             self.flush()
             self.t_out, self.out = t_out, out
-        if self.blocks.shape[0] == 0:  # the first destination: the arrays of the steps
-            self.blocks = np.empty((self.CAPACITY, self.n_k + 2, self.n))
-            self.scalars = np.empty((self.CAPACITY, 4))
-
-    def hold(
-        self,
-        K: np.ndarray,
-        y_old: np.ndarray,
-        y: np.ndarray,
-        h: float,
-        t_old: float,
-        k: int,
-        j: int,
-    ) -> None:
-        """Keep the step (flushing when :attr:`CAPACITY` steps are held); after
-        :meth:`into`."""
-        _keep(self.blocks, self.scalars, self.m, K, y_old, y, h, t_old, k, j)
-        self.m += 1
-        if self.m == self.CAPACITY:
-            self.flush()
-
-    def flush(self) -> None:
-        """Write the samples of the steps held (``np.dot(D, K)`` a step, as scipy's)."""
-        m = self.m
-        if m == 0:
-            return
-        P = self.blocks[:m]
-        if self.stages is not None:
-            self.stages(P, self.scalars[:m])
-        # np.dot(D, K) of each step: matmul makes the same BLAS call (gemm; gemv where
-        # n = 1) with the same arguments for every (16, n) block, one after the other
-        DK = np.matmul(self.D, P[:, : self.n_k])
-        _fill_steps(DK, P, self.scalars[:m], self.t_out, self.out)
-        self.m = 0
+        if self.blocks.shape[0] == 0:
+            self.blocks = np.zeros((self.CAPACITY, 18, self.n))
+            self.scalars = np.zeros((self.CAPACITY, 4))
