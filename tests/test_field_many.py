@@ -3,7 +3,7 @@
 ``PIDPBC.model_field()`` and ``LQR.model_field()`` carry ``field.many(X)``: the field at the
 rows of X, each Pinocchio function mapped over the rows and the kernel run over them in
 one compiled call. The engine's fused vector field has ``rhs.many(ts, X)`` on top of it, and
-``LeanDOP853`` evaluates the three extra stages of the dense output of every step it holds
+``Dop853`` evaluates the three extra stages of the dense output of every step it holds
 with it, at the flush. Checked here: ``many`` against the field called row after row (the
 same bits, the same flags, the same det K left for the stop condition) on every model the
 fields serve, for the PID-PBC and the LQR; whole recorded runs with the stages made
@@ -23,7 +23,7 @@ import pytest
 import pidpbc_pin as pp
 from pidpbc_pin import _kernels
 from pidpbc_pin.simulation import closed_loop
-from pidpbc_pin.simulation.dop853 import LeanDOP853
+from pidpbc_pin.simulation.dop853 import Dop853
 
 pytestmark = pytest.mark.skipif(
     _kernels.closed_loop_field_many_compiled is None, reason="Numba is not installed"
@@ -108,7 +108,7 @@ def test_a_run_with_the_stages_made_together_is_the_run_making_them_each_step(
     target[ctrl.robot.s :] -= 0.1
     setpoints = [(2.0, target)]
     held, each = [0], [0]
-    original_held, original_each = LeanDOP853._extra_held, LeanDOP853._extra_stages
+    original_held, original_each = Dop853._extra_held, Dop853._extra_stages
 
     def count_held(self, P, S):
         held[0] += len(P)
@@ -118,8 +118,8 @@ def test_a_run_with_the_stages_made_together_is_the_run_making_them_each_step(
         each[0] += 1
         original_each(self)
 
-    monkeypatch.setattr(LeanDOP853, "_extra_held", count_held)
-    monkeypatch.setattr(LeanDOP853, "_extra_stages", count_each)
+    monkeypatch.setattr(Dop853, "_extra_held", count_held)
+    monkeypatch.setattr(Dop853, "_extra_stages", count_each)
     together = _run(ctrl, q0, setpoints)
     assert held[0] > 0 and each[0] == 0, (held, each)  # at the flushes only
     steps_held = held[0]

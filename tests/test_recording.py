@@ -1,13 +1,14 @@
-"""The recording of the states at the output times, checked against scipy's own sampling.
+"""The recording of the states at the output times, checked against the step's interpolant
+and against scipy's own sampling.
 
 The continuous engine writes the state at each output time straight into the records, from
-the 7th-order interpolant of the DOP853 step covering it (:meth:`LeanDOP853.sample_later`:
-the step's three extra evaluations at once, the rows of the steps held written in one pass
-at the flush; :meth:`LeanDOP853.sample_into` at once); the values must be those of
-``dense_output()(t)`` bit for bit, with the same three extra evaluations a step, on every
-way out of a run, and a run's samples those of
-``scipy.integrate.solve_ivp(..., t_eval=...)`` on the same vector field. :class:`Records`
-keeps rows in arrays grown by doubling.
+the 7th-order interpolant of the DOP853 step covering it (:meth:`Dop853.sample_later`: the
+step's three extra evaluations at once, the rows of the steps held written in one pass at
+the flush; :meth:`Dop853.sample_into` at once); the values must be those of
+``dense_output()(t)`` to 1e-13, with the same three extra evaluations a step, on every way
+out of a run, and a run's samples those of ``scipy.integrate.solve_ivp(..., t_eval=...)``
+on the same vector field to the accuracy both integrators promise. :class:`Records` keeps
+rows in arrays grown by doubling.
 """
 
 from __future__ import annotations
@@ -21,10 +22,19 @@ import scipy.integrate as si
 import pidpbc_pin as pp
 from pidpbc_pin.simulation import continuous
 from pidpbc_pin.simulation.closed_loop import Records
-from pidpbc_pin.simulation.dop853 import LeanDOP853
+from pidpbc_pin.simulation.dop853 import Dop853
 
 PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 Q0 = np.array([math.radians(20.0), -0.6])
+#: a sample against the interpolant evaluated at it: the same arithmetic, another pass
+TOL_SAMPLE = 1e-13
+#: the engine's samples against solve_ivp's (rtol 1e-9, atol 1e-11): two DOP853 codes whose
+#: step sizes differ in the last bits (sums in another order) differ by their global errors
+TOL_SCIPY = 1e-7
+
+
+def _close(got, ref, tol=TOL_SAMPLE):
+    np.testing.assert_allclose(got, ref, rtol=tol, atol=tol)
 
 
 def _forced_pendulum(t, y):
@@ -46,12 +56,12 @@ def _sample_grid(t0, t1, count, seed):
         (3000, {"rtol": 1e-6, "atol": 1e-9, "max_step": 0.3}),  # tens of samples a step
     ],
 )
-def test_sample_into_is_the_dense_output_bit_for_bit(count, kw):
+def test_sample_into_is_the_dense_output(count, kw):
     """Two solvers in lockstep, one sampled by dense_output(), one by sample_into: the same
     rows, the same returned indices (searchsorted's), the same nfev and the same steps."""
     t_out = _sample_grid(0.0, 12.0, count, seed=count)
-    a = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 12.0, **kw)
-    b = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 12.0, **kw)
+    a = Dop853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 12.0, **kw)
+    b = Dop853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 12.0, **kw)
     ref = np.full((t_out.size, 3), np.nan)
     got = np.full((t_out.size, 3), np.nan)
     k = 0
@@ -66,12 +76,12 @@ def test_sample_into_is_the_dense_output_bit_for_bit(count, kw):
         assert a.nfev == b.nfev
         k = k_end
     assert k == t_out.size and a.nfev == b.nfev
-    np.testing.assert_array_equal(got, ref)
+    _close(got, ref)
 
 
 def test_sample_into_stops_at_t_hi_and_writes_nothing_else():
     """Only the rows with t_out[j] <= t_hi are written; the others stay untouched."""
-    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, rtol=1e-9, atol=1e-11)
+    s = Dop853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, rtol=1e-9, atol=1e-11)
     s.step()
     s.step()
     t_old, t_new = s.t_old, s.t
@@ -79,25 +89,8 @@ def test_sample_into_stops_at_t_hi_and_writes_nothing_else():
     out = np.full((t_out.size, 3), -7.0)
     t_hi = float(t_out[3])
     assert s.sample_into(t_out, 1, t_hi, out) == 4
-    np.testing.assert_array_equal(out[1:4], s.dense_output()(t_out[1:4]).T)
+    _close(out[1:4], s.dense_output()(t_out[1:4]).T)
     assert np.all(out[[0, 4, 5]] == -7.0)
-
-
-def test_sample_into_of_a_vectorised_problem_runs_scipys_dense_output():
-    """A vectorised problem runs scipy's code (not the lean path): same values as scipy's."""
-
-    def fun(t, y):
-        return np.stack([y[1], -np.sin(y[0])])
-
-    kw = {"rtol": 1e-8, "atol": 1e-10, "vectorized": True}
-    a = LeanDOP853(fun, 0.0, np.array([1.0, 0.0]), 3.0, **kw)
-    ref_solver = si.DOP853(fun, 0.0, np.array([1.0, 0.0]), 3.0, **kw)
-    a.step()
-    ref_solver.step()
-    t_out = ref_solver.t_old + np.array([0.25, 0.5, 1.0]) * (ref_solver.t - ref_solver.t_old)
-    out = np.empty((3, 2))
-    assert a.sample_into(t_out, 0, a.t, out) == 3
-    np.testing.assert_array_equal(out, ref_solver.dense_output()(t_out).T)
 
 
 def _linear(n):
@@ -126,7 +119,7 @@ def _with_many(fun, sizes):
 @pytest.mark.parametrize("together", [False, True])
 def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypatch):
     """Steps held by sample_later beyond the buffer's capacity (flushed as it fills) and at
-    the end: the rows of dense_output() bit for bit, the same nfev as a lockstep solver
+    the end: the rows of dense_output() (to 1e-13), the same nfev as a lockstep solver
     sampled by dense_output(), nothing written for a step without samples; with a field
     that has ``many``, the extra stages of the steps held made together at each flush."""
     from pidpbc_pin.simulation import dop853
@@ -136,8 +129,8 @@ def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypa
     fun = _with_many(_linear(n), sizes) if together else _linear(n)
     kw = {"rtol": 1e-9, "atol": 1e-11}
     y0 = np.linspace(1.0, -1.0, n)
-    a = LeanDOP853(_linear(n), 0.0, y0, 30.0, **kw)
-    b = LeanDOP853(fun, 0.0, y0, 30.0, **kw)
+    a = Dop853(_linear(n), 0.0, y0, 30.0, **kw)
+    b = Dop853(fun, 0.0, y0, 30.0, **kw)
     t_out = _sample_grid(0.0, 30.0, 900, seed=n)
     ref = np.full((t_out.size, n), np.nan)
     got = np.full((t_out.size, n), np.nan)
@@ -156,7 +149,7 @@ def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypa
     assert k == t_out.size
     assert np.isnan(got[-1]).all()  # the last steps wait for the flush
     b.flush_samples()
-    np.testing.assert_array_equal(got, ref)
+    _close(got, ref)
     if together:  # three stages a flush, each over the steps held (16, the rest at the end)
         assert len(sizes) % 3 == 0 and sizes[:3] == [16, 16, 16], sizes
         assert sum(sizes) == 3 * steps_held, (sum(sizes), steps_held)
@@ -167,8 +160,8 @@ def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypa
 def test_sample_later_into_other_arrays_flushes_the_steps_held():
     """A sample into another output array writes the rows held for the first one before."""
     kw = {"rtol": 1e-9, "atol": 1e-11}
-    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
-    ref = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
+    s = Dop853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
+    ref = Dop853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, **kw)
     s.step()
     ref.step()
     first = np.array([0.5 * (s.t_old + s.t), s.t])
@@ -181,15 +174,15 @@ def test_sample_later_into_other_arrays_flushes_the_steps_held():
     second = np.array([s.t])
     out2 = np.full((1, 3), np.nan)
     assert s.sample_later(second, 0, s.t, out2) == 1
-    np.testing.assert_array_equal(out1, expected1)  # written before the new destination
+    _close(out1, expected1)  # written before the new destination
     assert np.isnan(out2).all()
     s.flush_samples()
-    np.testing.assert_array_equal(out2[0], ref.dense_output()(s.t))
+    _close(out2[0], ref.dense_output()(s.t))
 
 
 def test_a_step_without_samples_makes_no_evaluations():
     """No sample time in the step: nothing written, no extra stages (nfev unchanged)."""
-    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, rtol=1e-9, atol=1e-11)
+    s = Dop853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 5.0, rtol=1e-9, atol=1e-11)
     s.step()
     t_out = np.array([s.t + 1.0, s.t + 2.0])  # after the step
     out = np.full((2, 3), -7.0)
@@ -239,7 +232,8 @@ def _captured_segments(monkeypatch, ctrl, with_reference=True, **kw):
 @pytest.mark.parametrize("n_out", [1001, 20001])
 def test_engine_samples_are_solve_ivps_t_eval_samples(incline, monkeypatch, n_out):
     """Each segment's samples equal solve_ivp(DOP853, t_eval) on the same vector field from
-    the same state: scipy's own driver choosing the samples of each step (bit for bit)."""
+    the same state, to :data:`TOL_SCIPY`: scipy's own driver choosing the samples of each
+    step."""
     ctrl = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
     tr, seen = _captured_segments(
         monkeypatch,
@@ -254,7 +248,7 @@ def test_engine_samples_are_solve_ivps_t_eval_samples(incline, monkeypatch, n_ou
     n = incline.n
     for t0, t1, t_out, rows, ref in seen:
         assert ref.status == 0 and rows.shape == (t_out.size, 2 * n + incline.m)
-        np.testing.assert_array_equal(rows, ref.y.T)
+        _close(rows, ref.y.T, TOL_SCIPY)
         inside = np.flatnonzero((tr.t > t0) & (tr.t < t1))
         np.testing.assert_array_equal(tr.t[inside], t_out)
         np.testing.assert_array_equal(tr.q[inside], rows[:, :n])

@@ -74,7 +74,7 @@ import bisect
 import math
 import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numba
 import numpy as np
@@ -274,7 +274,7 @@ def _value(F, y_old, x, i):  # pragma: no cover - compiled
     x1 = 1.0 - x
     acc = F[6, i]
     for r in range(5, -1, -1):
-        acc = F[r, i] + (x if r % 2 == 0 else x1) * acc
+        acc = F[r, i] + (x1 if r % 2 == 0 else x) * acc
     return y_old[i] + x * acc
 
 
@@ -569,10 +569,17 @@ class Dop853:
             return
         P, S = pend.blocks[:m], pend.scalars[:m]
         if self._many is not None:
-            for s, c in _EXTRA:
-                P[:, s] = self._many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
+            self._extra_held(P, S)
         _fill_steps(P, S, pend.t_out, pend.out)
         pend.m = 0
+
+    def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
+        """The extra stages 13..15 of every block held, a stage at a time: the states by one
+        compiled call (the arithmetic of :meth:`_extra_stages`), the field at all of them by
+        one call of ``fun.many``."""
+        many = cast("Callable[[np.ndarray, np.ndarray], np.ndarray]", self._many)
+        for s, c in _EXTRA:
+            P[:, s] = many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
 
 
 class _Pending:
