@@ -1,180 +1,388 @@
-"""LeanDOP853 takes scipy's DOP853 steps, bit for bit.
+"""The package's DOP853 (:class:`pidpbc_pin.simulation.dop853.Dop853`) checked as a method.
 
-The error estimate of DOP853 is a difference of nearly equal stage sums: at rtol = 1e-9 a
-change in the last bit of any stage moves it by about 1e-7 relative, and the step sizes and
-states with it. So "the same steps as scipy" is checked as exact equality of every accepted
-time, state, evaluation count and dense-output value, first on small ODEs (with rejected
-steps, both directions, vector atol, max_step, a complex problem that keeps scipy's code),
-then on closed loops of the engine with scipy's class swapped in (the Sec. 6.2 run of
-Romero et al. 2018 with its set-point jump, the crane, a damped plant under a disturbance, the
-LQR baseline, and the two stop events).
+- the tableau against the order conditions on every rooted tree: order 8 of the weights, 5
+  and 3 of the embedded solutions behind the error estimators, 7 of the dense output for
+  every theta (a mistyped coefficient fails here);
+- the order measured: fixed steps of h, h/2, h/4 on nonlinear problems with closed forms
+  (global error ratios 2^8), and one step from the exact value (local error of the step's
+  end h^9, of the interpolant at mid-step h^8: order 7);
+- against closed forms and against scipy's public ``solve_ivp(method="DOP853")`` to stated
+  tolerances (harmonic oscillator, Van der Pol with rejected steps, the closed loops of the
+  bundled models with their stop events), with the step counts within a few per cent;
+- rejected steps, the failure of a finite-time blow-up, events located by Brent's method
+  on the interpolant to their tolerance, the solver's interface, and the same bits in
+  another process (determinism; the arithmetic is compiled in a fixed order).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.integrate as si
+from scipy.optimize import brentq
 
 import pidpbc_pin as pp
 from pidpbc_pin.simulation import continuous
-from pidpbc_pin.simulation.dop853 import LeanDOP853, LeanDop853DenseOutput
+from pidpbc_pin.simulation import dop853 as dp
+from pidpbc_pin.simulation.dop853 import Dop853, Dop853Interpolant
 
 PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 Q0 = np.array([math.radians(20.0), -0.6])
-#: sample points inside a step at which both interpolants are compared
-THETAS = np.array([0.0, 0.1, 1.0 / 3.0, 0.5, 0.77, 1.0])
+
+#: order conditions: residual of a condition (coefficients are 30-digit decimals rounded
+#: to doubles, summed with weights up to ~500)
+TOL_CONDITION = 1e-12
+#: the same ODE, the same rtol, this code against scipy's: steps whose sizes differ in
+#: their last bits give states that differ by the global errors, a few rtol
+TOL_VS_SCIPY = 50.0
+#: accepted steps, this code against scipy's (the same control, other rounding)
+STEPS_VS_SCIPY = 0.03
 
 
-def _forced_pendulum(t, y):
-    """A damped, forced pendulum with a passive third state (nonlinear, time-varying)."""
-    return np.array([y[1], -math.sin(y[0]) - 0.1 * y[1] + math.cos(1.3 * t), y[0] * y[1]])
+# ------------------------------------------------------------------ order conditions
+def _trees(order):
+    """All rooted trees with at most ``order`` nodes, as sorted tuples of subtrees."""
+    by_size = {1: [()]}
+    for n in range(2, order + 1):
+        found = set()
+
+        def grow(left, smallest, kids):
+            if left == 0:
+                found.add(tuple(sorted(kids)))
+                return
+            for size in range(1, left + 1):
+                for t in by_size[size]:
+                    if (size, t) >= smallest:
+                        grow(left - size, (size, t), [*kids, t])
+
+        grow(n - 1, (0, ()), [])
+        by_size[n] = sorted(found)
+    return [(n, t) for n in range(1, order + 1) for t in by_size[n]]
+
+
+def _size(t):
+    return 1 + sum(_size(c) for c in t)
+
+
+def _gamma(t):
+    return _size(t) * math.prod(_gamma(c) for c in t)
+
+
+def _stage_weights(t, A):
+    """The stage vector of tree t: prod over its subtrees of A @ (their vectors)."""
+    g = np.ones(A.shape[0])
+    for c in t:
+        g = g * (A @ _stage_weights(c, A))
+    return g
+
+
+def test_there_are_200_trees_up_to_order_8():
+    assert [sum(1 for n, _ in _trees(8) if n == k) for k in range(1, 9)] == [
+        1, 1, 2, 4, 9, 20, 48, 115,
+    ]  # fmt: skip
+
+
+def test_nodes_are_the_row_sums_of_the_matrix():
+    np.testing.assert_allclose(dp.A.sum(axis=1), dp.C, rtol=0, atol=1e-14)
+    assert dp.C[11] == dp.C[12] == 1.0
+
+
+@pytest.mark.parametrize(
+    ("name", "order"), [("b, order 8", 8), ("b - E5, order 5", 5), ("bhh, order 3", 3)]
+)
+def test_the_weights_meet_the_order_conditions(name, order):
+    A = dp.A[:12, :12]
+    weights = {
+        "b, order 8": dp.B,
+        "b - E5, order 5": dp.B - dp.E5,
+        "bhh, order 3": np.zeros(12),
+    }[name]
+    if order == 3:
+        weights[[0, 8, 11]] = dp.BHH
+    worst = max(
+        abs(weights @ _stage_weights(t, A) - 1.0 / _gamma(t)) for _, t in _trees(order)
+    )
+    assert worst <= TOL_CONDITION, (name, worst)
+    if order < 8:  # an estimator of exactly that order: some tree of the next order fails
+        nxt = max(abs(weights @ _stage_weights(t, A) - 1.0 / _gamma(t))
+                  for n, t in _trees(order + 1) if n == order + 1)  # fmt: skip
+        assert nxt > 1e-6, (name, nxt)
+
+
+def _dense_weights(theta):
+    """b(theta) over the 16 stages: y(theta) = y_old + h b(theta) . k (module docstring)."""
+    e0, e12 = np.eye(16)[0], np.eye(16)[12]
+    b = np.zeros(16)
+    b[:12] = dp.B
+    F = [b, e0 - b, 2 * b - e0 - e12, *dp.D]
+    x, x1 = theta, 1.0 - theta
+    acc = F[6]
+    for r in range(5, -1, -1):
+        acc = F[r] + (x1 if r % 2 == 0 else x) * acc
+    return x * acc
+
+
+@pytest.mark.parametrize("theta", [0.1, 0.37, 0.5, 0.8, 1.0])
+def test_the_dense_output_meets_the_conditions_of_order_7(theta):
+    bt = _dense_weights(theta)
+    worst = max(
+        abs(bt @ _stage_weights(t, dp.A) - theta ** _size(t) / _gamma(t)) for _, t in _trees(7)
+    )
+    assert worst <= TOL_CONDITION, (theta, worst)
+    eighth = max(abs(bt @ _stage_weights(t, dp.A) - theta ** _size(t) / _gamma(t))
+                 for n, t in _trees(8) if n == 8)  # fmt: skip
+    if theta < 1.0:  # order 7, not 8, inside the step
+        assert eighth > 1e-8, (theta, eighth)
+
+
+# ------------------------------------------------------------------ the order, measured
+def _fixed_steps(fun, y0, t1, steps):
+    """Integrate with ``steps`` equal steps: tolerances so loose that every step is
+    accepted, and max_step = first_step = h so that none grows."""
+    h = t1 / steps
+    s = Dop853(fun, 0.0, np.array(y0), t1, rtol=1e3, atol=1e3, max_step=h, first_step=h)
+    count = 0
+    while s.status == "running":
+        assert s.step() is None
+        count += 1
+    assert count == steps and s.nfev == 1 + 12 * steps
+    return s
+
+
+def _kepler(t, y):
+    """A circular Kepler orbit (nonlinear): y = (cos t, sin t, -sin t, cos t)."""
+    r3 = (y[0] ** 2 + y[1] ** 2) ** 1.5
+    return np.array([y[2], y[3], -y[0] / r3, -y[1] / r3])
+
+
+def test_fixed_steps_converge_with_order_8():
+    """A circular Kepler orbit over 8 s in 16, 32, 64 equal steps: the error at the end
+    falls 2^8-fold a halving (orders measured between 7.5 and 8.5)."""
+    t1 = 8.0
+    exact = np.array([math.cos(t1), math.sin(t1), -math.sin(t1), math.cos(t1)])
+    errors = [
+        np.abs(_fixed_steps(_kepler, [1.0, 0.0, 0.0, 1.0], t1, n).y - exact).max()
+        for n in (16, 32, 64)
+    ]
+    orders = [math.log2(errors[i] / errors[i + 1]) for i in range(2)]
+    assert all(7.5 <= p <= 8.5 for p in orders), (errors, orders)
+
+
+def test_one_step_local_errors_give_order_8_at_the_end_and_7_inside():
+    """The Kepler orbit from its exact value, one step of h = 0.8, 0.4, 0.2: the end's error
+    falls as h^9 (a method of order 8), the interpolant's at mid-step as h^8 (order 7)."""
+
+    def exact(t):
+        return np.array([math.cos(t), math.sin(t), -math.sin(t), math.cos(t)])
+
+    end, mid = [], []
+    for h in (0.8, 0.4, 0.2):
+        s = Dop853(_kepler, 0.0, exact(0.0), h, rtol=1e3, atol=1e3, first_step=h)
+        s.step()
+        assert s.t == h
+        end.append(np.abs(s.y - exact(h)).max())
+        mid.append(np.abs(s.dense_output()(0.5 * h) - exact(0.5 * h)).max())
+    p_end = [math.log2(end[i] / end[i + 1]) for i in range(2)]
+    p_mid = [math.log2(mid[i] / mid[i + 1]) for i in range(2)]
+    assert all(8.5 <= p <= 9.5 for p in p_end), (end, p_end)
+    assert all(7.5 <= p <= 8.5 for p in p_mid), (mid, p_mid)
+
+
+# ------------------------------------------------------------------ against closed forms, scipy
+def _run(fun, t0, y0, t1, **kw):
+    s = Dop853(fun, t0, np.array(y0, dtype=float), t1, **kw)
+    steps = 0
+    while s.status == "running":
+        assert s.step() is None
+        steps += 1
+    return s, steps
+
+
+def _oscillator(t, y):
+    return np.array([y[1], -y[0]])
+
+
+@pytest.mark.parametrize("rtol", [1e-6, 1e-9, 1e-12])
+def test_harmonic_oscillator_against_its_closed_form_and_scipy(rtol):
+    kw = {"rtol": rtol, "atol": rtol * 1e-2}
+    s, steps = _run(_oscillator, 0.0, [1.0, 0.0], 20.0, **kw)
+    exact = np.array([math.cos(20.0), -math.sin(20.0)])
+    ref = si.solve_ivp(_oscillator, (0.0, 20.0), [1.0, 0.0], method="DOP853", **kw)
+    err, err_ref = np.abs(s.y - exact).max(), np.abs(ref.y[:, -1] - exact).max()
+    assert err <= 5.0 * rtol, (rtol, err)  # the global error tracks rtol
+    assert err <= 1.5 * err_ref + 1e-14, (err, err_ref)
+    assert abs(steps - (ref.t.size - 1)) <= max(2, STEPS_VS_SCIPY * steps), (steps, ref.t.size)
 
 
 def _van_der_pol(t, y):
-    """Stiff-ish Van der Pol (mu = 8): fast phases force rejected steps; returns a list."""
+    """Van der Pol, mu = 8: fast phases force rejected steps; returns a list."""
     return [y[1], 8.0 * (1.0 - y[0] ** 2) * y[1] - y[0]]
 
 
-def _walk(cls, fun, t0, y0, t1, **kw):
-    """Every accepted step of ``cls``: times, states, step sizes, dense values, nfev."""
-    s = cls(fun, t0, np.array(y0), t1, **kw)
-    ts, ys, dense = [s.t], [s.y.copy()], []
+def test_van_der_pol_against_scipy_with_rejected_steps():
+    kw = {"rtol": 1e-8, "atol": np.array([1e-10, 1e-8])}
+    s, steps = _run(_van_der_pol, 0.0, [2.0, 0.0], 30.0, **kw)
+    ref = si.solve_ivp(_van_der_pol, (0.0, 30.0), [2.0, 0.0], method="DOP853", **kw)
+    tight = si.solve_ivp(_van_der_pol, (0.0, 30.0), [2.0, 0.0], method="DOP853", rtol=1e-13,
+                         atol=1e-13)  # fmt: skip
+    truth = tight.y[:, -1]
+    err, err_ref = np.abs(s.y - truth).max(), np.abs(ref.y[:, -1] - truth).max()
+    assert err <= TOL_VS_SCIPY * 1e-8 * np.abs(truth).max(), (err, err_ref)
+    assert abs(steps - (ref.t.size - 1)) <= STEPS_VS_SCIPY * steps, (steps, ref.t.size)
+    # rejected attempts cost 11 evaluations each: f(t0), the starting step's Euler
+    # evaluation, 12 an accepted step
+    rejected, rest = divmod(s.nfev - 2 - 12 * steps, 11)
+    assert rest == 0 and rejected >= 20, (s.nfev, steps)
+
+
+def test_backward_in_time_with_max_step():
+    s, steps = _run(_oscillator, 5.0, [math.cos(5.0), -math.sin(5.0)], -5.0, rtol=1e-10,
+                    atol=1e-12, max_step=0.05)  # fmt: skip
+    assert steps >= 200 and s.t == -5.0
+    np.testing.assert_allclose(s.y, [math.cos(-5.0), -math.sin(-5.0)], atol=1e-9)
+
+
+def test_a_blow_up_fails_with_too_small_a_step():
+    """y' = y^2 from 1 blows up at t = 1: the step shrinks until it is under 10 ulps."""
+    s = Dop853(lambda t, y: y * y, 0.0, np.array([1.0]), 2.0, rtol=1e-8, atol=1e-10)
+    msg = None
     while s.status == "running":
-        assert s.step() is None
-        ts.append(s.t)
-        ys.append(s.y.copy())
-        sol = s.dense_output()
-        tt = s.t_old + THETAS * (s.t - s.t_old)
-        dense.append(sol(tt))
-        dense.append(sol(tt[3])[:, None])  # the scalar call, (n,)
-    return s, np.array(ts), np.array(ys), np.hstack(dense)
+        msg = s.step()
+    assert s.status == "failed" and msg == dp.TOO_SMALL_STEP
+    assert abs(s.t - 1.0) < 1e-6, s.t
 
 
-def _scalar_decay(t, y):
-    """One state, the value returned as a Python float (scipy makes a 0-d array of it)."""
-    return -0.5 * y[0] + math.sin(3.0 * t)
+def test_a_nan_field_rejects_until_the_step_is_too_small():
+    s = Dop853(lambda t, y: np.array([math.nan if t > 0.5 else -y[0]]), 0.0, np.array([1.0]),
+               2.0, rtol=1e-8, atol=1e-10)  # fmt: skip
+    while s.status == "running":
+        s.step()
+    assert s.status == "failed" and 0.4 < s.t <= 0.5
 
 
-ODE_CASES = {
-    "scalar_return": (_scalar_decay, 0.0, [1.0], 8.0, {"rtol": 1e-10, "atol": 1e-12}),
-    "pendulum": (_forced_pendulum, 0.0, [1.0, 0.0, 0.5], 20.0, {"rtol": 1e-9, "atol": 1e-11}),
-    "pendulum_backward": (_forced_pendulum, 5.0, [0.3, 1.0, 0.1], -5.0, {"rtol": 1e-7}),
-    "van_der_pol_vector_atol": (
-        _van_der_pol,
-        0.0,
-        [2.0, 0.0],
-        30.0,
-        {"rtol": 1e-8, "atol": np.array([1e-10, 1e-8])},
-    ),
-    "pendulum_max_step_first_step": (
-        _forced_pendulum,
-        0.0,
-        [1.0, 0.0, 0.5],
-        10.0,
-        {"rtol": 1e-6, "atol": 1e-9, "max_step": 0.05, "first_step": 1e-3},
-    ),
-}
-
-
-@pytest.mark.parametrize("case", sorted(ODE_CASES))
-def test_lean_solver_takes_scipys_steps_bit_for_bit(case):
-    fun, t0, y0, t1, kw = ODE_CASES[case]
-    ref, t_ref, y_ref, d_ref = _walk(si.DOP853, fun, t0, y0, t1, **kw)
-    lean, t_lean, y_lean, d_lean = _walk(LeanDOP853, fun, t0, y0, t1, **kw)
-    assert t_lean.size == t_ref.size, case
-    assert lean.nfev == ref.nfev and lean.njev == ref.njev and lean.nlu == ref.nlu, case
-    np.testing.assert_array_equal(t_lean, t_ref, err_msg=case)
-    np.testing.assert_array_equal(y_lean, y_ref, err_msg=case)
-    np.testing.assert_array_equal(d_lean, d_ref, err_msg=case)
-    assert lean.h_abs == ref.h_abs and lean.status == ref.status == "finished", case
-
-
-def test_the_cases_reject_steps():
-    """The comparison covers rejected steps: more evaluations than 12 a step plus the
-    dense outputs and the start (1 at t0, 2 for the initial step size) would make."""
-    fun, t0, y0, t1, kw = ODE_CASES["van_der_pol_vector_atol"]
-    s, ts, _, _ = _walk(LeanDOP853, fun, t0, y0, t1, **kw)
-    steps = ts.size - 1
-    assert s.nfev > 12 * steps + 3 * steps + 3 + 12 * 10, (s.nfev, steps)
-
-
-def test_dense_output_is_scipys_class_with_scipys_values():
-    s = LeanDOP853(_forced_pendulum, 0.0, np.array([1.0, 0.0, 0.5]), 2.0, rtol=1e-9)
+# ------------------------------------------------------------------ dense output, events
+def test_dense_output_shapes_ends_and_refusals():
+    s = Dop853(_oscillator, 0.0, np.array([1.0, 0.0]), 2.0, rtol=1e-9)
     s.step()
     sol = s.dense_output()
-    assert isinstance(sol, LeanDop853DenseOutput)
-    assert isinstance(sol, si._ivp.rk.Dop853DenseOutput)
-    assert sol(0.5 * s.t).shape == (3,) and sol(np.array([0.1, 0.2])).shape == (3, 2)
-    np.testing.assert_array_equal(sol(s.t), s.y)
-    np.testing.assert_array_equal(sol(s.t_old), s.y_old)
+    assert isinstance(sol, Dop853Interpolant) and sol.t_min == 0.0 and sol.t_max == s.t
+    assert sol(0.5 * s.t).shape == (2,) and sol(np.array([0.1, 0.2])).shape == (2, 2)
+    np.testing.assert_allclose(sol(s.t), s.y, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(sol(s.t_old), s.y_old, rtol=0, atol=1e-15)
     with pytest.raises(ValueError, match="1-D"):
         sol(np.zeros((2, 2)))
 
 
-def test_dense_output_keeps_seventh_order():
-    """Inside the steps of the harmonic oscillator (exact solution cos, -sin) the samples are
-    as accurate as the steps' ends, and far better than the cubic Hermite interpolant of the
-    same step ends: the three extra stages are there."""
-    s = LeanDOP853(lambda t, y: np.array([y[1], -y[0]]), 0.0, np.array([1.0, 0.0]), 20.0,
-                   rtol=1e-10, atol=1e-12)  # fmt: skip
-    worst_mid, worst_end, worst_hermite = 0.0, 0.0, 0.0
+def test_dense_output_is_as_accurate_inside_the_steps_as_at_their_ends():
+    s = Dop853(_oscillator, 0.0, np.array([1.0, 0.0]), 20.0, rtol=1e-10, atol=1e-12)
+    worst_mid = worst_end = 0.0
     while s.status == "running":
         s.step()
-        sol = s.dense_output()
         tm = 0.5 * (s.t_old + s.t)
-        exact = np.array([math.cos(tm), -math.sin(tm)])
-        worst_mid = max(worst_mid, float(np.abs(sol(tm) - exact).max()))
-        worst_end = max(worst_end, float(np.abs(s.y - [math.cos(s.t), -math.sin(s.t)]).max()))
-        h = s.t - s.t_old
-        f0, f1 = np.array([s.y_old[1], -s.y_old[0]]), np.array([s.y[1], -s.y[0]])
-        hermite = 0.5 * (s.y_old + s.y) + h / 8.0 * (f0 - f1)
-        worst_hermite = max(worst_hermite, float(np.abs(hermite - exact).max()))
+        worst_mid = max(worst_mid, np.abs(s.dense_output()(tm) - [math.cos(tm), -math.sin(tm)]).max())
+        worst_end = max(worst_end, np.abs(s.y - [math.cos(s.t), -math.sin(s.t)]).max())
     assert worst_mid <= 2.0 * worst_end + 1e-11, (worst_mid, worst_end)
-    assert worst_hermite > 1e3 * worst_mid, (worst_hermite, worst_mid)
 
 
-def test_complex_problem_runs_scipys_code():
-    fun = lambda t, y: np.array([1j * y[0], -0.5 * y[1]])  # noqa: E731
-    kw = {"rtol": 1e-8, "atol": 1e-10}
-    ref, t_ref, y_ref, d_ref = _walk(si.DOP853, fun, 0.0, [1.0 + 0j, 2.0 + 1j], 3.0, **kw)
-    lean, t_lean, y_lean, d_lean = _walk(LeanDOP853, fun, 0.0, [1.0 + 0j, 2.0 + 1j], 3.0, **kw)
-    assert not lean._lean and lean.nfev == ref.nfev
-    np.testing.assert_array_equal(y_lean, y_ref)
-    np.testing.assert_array_equal(d_lean, d_ref)
+def test_events_are_located_on_the_interpolant_to_their_tolerance():
+    """cos t = 0.5 at t = pi/3 + 2 pi k and 5 pi/3 + 2 pi k: Brent's method on each step's
+    interpolant, as the engine does (xtol = rtol = 4 eps), against the closed form and
+    against solve_ivp's events."""
+    s = Dop853(_oscillator, 0.0, np.array([1.0, 0.0]), 15.0, rtol=1e-10, atol=1e-12)
+    roots = []
+    g_old = s.y[0] - 0.5
+    while s.status == "running":
+        s.step()
+        g_new = s.y[0] - 0.5
+        if g_old * g_new < 0:
+            sol = s.dense_output()
+            eps = 4 * np.finfo(float).eps
+            roots.append(brentq(lambda t: sol(t)[0] - 0.5, s.t_old, s.t, xtol=eps, rtol=eps))
+        g_old = g_new
+    exact = sorted(
+        r for k in range(3) for r in (math.pi / 3 + 2 * math.pi * k, 5 * math.pi / 3 + 2 * math.pi * k)
+        if r < 15.0
+    )  # fmt: skip
+    assert len(roots) == len(exact) == 5
+    np.testing.assert_allclose(roots, exact, rtol=0, atol=1e-9)
+    ref = si.solve_ivp(_oscillator, (0.0, 15.0), [1.0, 0.0], method="DOP853", rtol=1e-10,
+                       atol=1e-12, events=lambda t, y: y[0] - 0.5)  # fmt: skip
+    np.testing.assert_allclose(roots, ref.t_events[0], rtol=0, atol=1e-9)
 
 
-def test_too_small_step_fails_as_scipy_does():
-    """A finite-time blow-up (y' = y^2 from 1, at t = 1): the same failure, time, message."""
-    fun = lambda t, y: y * y  # noqa: E731
-    out = []
-    for cls in (si.DOP853, LeanDOP853):
-        s = cls(fun, 0.0, np.array([1.0]), 2.0, rtol=1e-8, atol=1e-10)
-        msg = None
-        while s.status == "running":
-            msg = s.step()
-        out.append((s.status, s.t, msg, s.nfev))
-    assert out[0] == out[1] and out[0][0] == "failed", out
-
-
-def test_solver_class_picks_the_lean_class_for_dop853_only(monkeypatch):
-    assert continuous.solver_class("DOP853") is LeanDOP853
+# ------------------------------------------------------------------ the solver's interface
+def test_solver_class_is_the_package_dop853_and_scipys_for_other_methods():
+    assert continuous.solver_class("DOP853") is Dop853
     assert continuous.solver_class("RK45") is si.RK45
-    monkeypatch.setattr(continuous, "_LEAN_DOP853", False)
+
+
+def test_scipys_public_class_serves_where_the_module_cannot_be_imported(monkeypatch):
+    monkeypatch.setattr(continuous, "_dop853", pp._lazy.LazyModule("pidpbc_pin_no_such"))
     assert continuous.solver_class("DOP853") is si.DOP853
 
 
-def test_scipys_class_serves_where_the_lean_module_cannot_be_imported(monkeypatch):
-    """Without a working Numba (the import of the module fails) DOP853 is scipy's class."""
-    monkeypatch.setitem(sys.modules, "pidpbc_pin.simulation.dop853", None)
-    assert continuous.solver_class("DOP853") is si.DOP853
+def test_options_scipy_has_and_this_solver_has_not_are_refused():
+    with pytest.raises(TypeError, match="vectorized"):
+        Dop853(_oscillator, 0.0, np.ones(2), 1.0, vectorized=True)
+    with pytest.raises(TypeError):
+        Dop853(lambda t, y: 1j * y, 0.0, np.array([1.0 + 1j]), 1.0)
 
 
-# ------------------------------------------------------------- closed loops of the engine
+def test_a_scalar_or_list_field_is_made_an_array():
+    s, _ = _run(lambda t, y: -0.5 * y[0], 0.0, [1.0], 2.0, rtol=1e-10, atol=1e-12)
+    assert s.y.shape == (1,) and s.y[0] == pytest.approx(math.exp(-1.0), rel=1e-9)
+    s, _ = _run(_van_der_pol, 0.0, [2.0, 0.0], 1.0, rtol=1e-8)
+    assert s.y.shape == (2,)
+
+
+def test_no_private_scipy_name_is_imported_by_the_package():
+    root = Path(pp.__file__).parent
+    bad = [
+        (p.relative_to(root), line.strip())
+        for p in root.rglob("*.py")
+        for line in p.read_text().splitlines()
+        if ("scipy" in line and "._" in line and ("import" in line or "scipy." in line))
+        and "scipy" in line.split("._")[0]
+    ]
+    assert bad == []
+
+
+_HASH_RUN = (
+    "import hashlib, math, numpy as np\n"
+    "from pidpbc_pin.simulation.dop853 import Dop853\n"
+    "f = lambda t, y: np.array([y[1], -math.sin(y[0]) - 0.1 * y[1] + math.cos(1.3 * t), y[0] * y[1]])\n"
+    "s = Dop853(f, 0.0, np.array([1.0, 0.0, 0.5]), 20.0, rtol=1e-9, atol=1e-11)\n"
+    "h = hashlib.sha256()\n"
+    "while s.status == 'running':\n"
+    "    s.step(); h.update(s.y.tobytes()); h.update(s.dense_output()(0.5 * (s.t_old + s.t)).tobytes())\n"
+    "print(h.hexdigest(), s.nfev)\n"
+)
+
+
+def test_the_same_run_gives_the_same_bits_in_another_process():
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = subprocess.run([sys.executable, "-c", _HASH_RUN], capture_output=True, text=True,
+                         env=env, check=True)  # fmt: skip
+    here: dict[str, object] = {}
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        exec(_HASH_RUN, here)  # noqa: S102 - the same code in this process
+    assert out.stdout.strip() == buf.getvalue().strip()
+    assert hashlib.sha256(b"").hexdigest() not in out.stdout
+
+
+# ------------------------------------------------------------------ closed loops of the engine
 @pytest.fixture(scope="module")
 def incline():
     return pp.load_model("cart_pendulum_incline")
@@ -182,79 +390,42 @@ def incline():
 
 def _closed_loops(robot):
     crane = pp.load_model("overhead_crane")
-    damped = robot.urdf_xml.replace(  # the plant: the model with pendulum damping
-        '<joint name="pendulum" type="revolute">',
-        '<joint name="pendulum" type="revolute">\n    <dynamics damping="0.005"/>',
-    )
-    plant = pp.Robot.from_urdf(damped, actuated=["cart"])
-    assert plant.damping_coefficients[0] == 0.005
     paper = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
-    # deliberately bad gains for the runs that stop: PIDPBC(...) says so
     with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
         singular = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2))
     with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
         runaway = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
     return {
         "sec_6_2_setpoint_jump": (paper, Q0, {"setpoints": [(5.0, [-0.3])], "n_out": 1001}),
-        "crane": (
-            pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)),
-            np.array([0.3, -0.2, -0.5, 0.4]),
-            {},
-        ),
-        "damped_plant_disturbance": (
-            paper,
-            Q0,
-            {"plant": plant, "disturbance": np.array([0.01]), "t_final": 4.0},
-        ),
+        "crane": (pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), np.array([0.3, -0.2, -0.5, 0.4]), {}),
         "lqr": (pp.LQR(robot, np.zeros(2)), np.array([0.2, -0.1]), {"t_final": 3.0}),
         "singular_gain_stop": (singular, Q0, {"t_final": 5.0}),
         "diverged_stop": (runaway, Q0, {"t_final": 20.0, "max_state_norm": 1e3}),
     }
 
 
-CLOSED_LOOPS = (
-    "sec_6_2_setpoint_jump",
-    "crane",
-    "damped_plant_disturbance",
-    "lqr",
-    "singular_gain_stop",
-    "diverged_stop",
-)
 STATUS = {"singular_gain_stop": "singular_gain", "diverged_stop": "diverged"}
 
 
-@pytest.mark.parametrize("case", CLOSED_LOOPS)
-def test_engine_runs_are_scipys_bit_for_bit(case, incline, monkeypatch):
+@pytest.mark.parametrize(
+    "case", ["sec_6_2_setpoint_jump", "crane", "lqr", "singular_gain_stop", "diverged_stop"]
+)
+def test_engine_runs_agree_with_scipys_dop853(case, incline, monkeypatch):
+    """The same closed loop with scipy's public DOP853 in the engine: the same status, the
+    samples to TOL_VS_SCIPY rtol of the state's scale, the stop times to 1e-6 s, and the
+    evaluations within a few per cent."""
     ctrl, q0, kw = _closed_loops(incline)[case]
     kw = {"t_final": 10.0, "n_out": 201, "rtol": 1e-9, "atol": 1e-11, **kw}
-    monkeypatch.setattr(continuous, "_LEAN_DOP853", False)
+    ours = pp.simulate(ctrl, q0, **kw)
+    monkeypatch.setattr(continuous, "solver_class", lambda method: si.DOP853)
     ref = pp.simulate(ctrl, q0, **kw)
-    monkeypatch.setattr(continuous, "_LEAN_DOP853", True)
-    lean = pp.simulate(ctrl, q0, **kw)
-    assert lean.status == ref.status == STATUS.get(case, "success"), (case, lean.message)
-    assert lean.message == ref.message and lean.nfev == ref.nfev, case
-    for name in ("t", "q", "v", "z1", "tau"):
-        np.testing.assert_array_equal(getattr(lean, name), getattr(ref, name), err_msg=case)
-    assert lean.t[-1] == ref.t[-1], case
-
-
-def test_solve_ivp_with_the_lean_class_is_solve_ivp_with_scipys():
-    """Through scipy's own driver (positional max_step, an event located on the dense
-    output, the continuous solution): the same result object, number for number."""
-
-    def crossing(t, y):
-        return y[0] - 0.2
-
-    kw = {"rtol": 1e-9, "atol": 1e-11, "events": crossing, "dense_output": True}
-    ref = si.solve_ivp(_forced_pendulum, (0.0, 15.0), [1.0, 0.0, 0.5], method="DOP853", **kw)
-    lean = si.solve_ivp(_forced_pendulum, (0.0, 15.0), [1.0, 0.0, 0.5], method=LeanDOP853, **kw)
-    assert lean.nfev == ref.nfev and lean.status == ref.status == 0
-    np.testing.assert_array_equal(lean.t, ref.t)
-    np.testing.assert_array_equal(lean.y, ref.y)
-    assert len(ref.t_events[0]) >= 3
-    np.testing.assert_array_equal(lean.t_events[0], ref.t_events[0])
-    tt = np.linspace(0.0, 15.0, 777)
-    np.testing.assert_array_equal(lean.sol(tt), ref.sol(tt))
-    s = LeanDOP853(_forced_pendulum, 0.0, np.ones(3), 1.0, 0.01)  # max_step, positionally
-    s.step()
-    assert s.t == 0.01
+    assert ours.status == ref.status == STATUS.get(case, "success"), (case, ours.message)
+    assert abs(ours.t[-1] - ref.t[-1]) <= 1e-6, case
+    assert abs(ours.nfev - ref.nfev) <= STEPS_VS_SCIPY * ref.nfev, (ours.nfev, ref.nfev)
+    k = min(len(ours), len(ref)) - 1  # the samples before the last (a stop's own time)
+    for name in ("q", "v", "xi"):
+        a, b = getattr(ours, name)[:k], getattr(ref, name)[:k]
+        if b.size == 0:  # the LQR has no controller state
+            continue
+        scale = max(1.0, float(np.abs(b).max()))
+        assert np.abs(a - b).max() <= TOL_VS_SCIPY * 1e-9 * scale, (case, name)

@@ -385,7 +385,9 @@ class Dop853:
     ) -> None:
         if extraneous:
             raise TypeError(f"unexpected options for DOP853: {sorted(extraneous)}")
-        y = np.array(y0, dtype=float).reshape(-1)  # complex input fails here, by name
+        if np.iscomplexobj(y0):
+            raise TypeError("DOP853 here integrates real systems; y0 is complex")
+        y = np.array(y0, dtype=float).reshape(-1)
         self.n = n = y.size
         self.t, self.t_old, self.t_bound, self.y = float(t0), float(t0), float(t_bound), y
         self.direction = 1.0 if t_bound >= t0 else -1.0
@@ -410,9 +412,9 @@ class Dop853:
         if first_step is None:
             self.h_abs = self._initial_step()
         else:
-            if not (0 < first_step <= abs(t_bound - t0) or (n == 0 or t_bound == t0)):
-                raise ValueError("`first_step` must be positive and at most t_bound - t0.")
-            self.h_abs = float(first_step)
+            if not first_step > 0:
+                raise ValueError("`first_step` must be positive.")
+            self.h_abs = min(float(first_step), abs(self.t_bound - self.t))
         self.h_previous = 0.0
         many = getattr(fun, "many", None)
         self._many = many if callable(many) else None
