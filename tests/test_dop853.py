@@ -48,22 +48,24 @@ STEPS_VS_SCIPY = 0.03
 
 
 # ------------------------------------------------------------------ order conditions
+def _grow(by_size, found, left, smallest, kids):
+    """Add to ``found`` every multiset of subtrees of ``left`` nodes in all, each at least
+    ``smallest`` as (size, tree), appended to ``kids``."""
+    if left == 0:
+        found.add(tuple(sorted(kids)))
+        return
+    for size in range(1, left + 1):
+        for t in by_size[size]:
+            if (size, t) >= smallest:
+                _grow(by_size, found, left - size, (size, t), [*kids, t])
+
+
 def _trees(order):
     """All rooted trees with at most ``order`` nodes, as sorted tuples of subtrees."""
     by_size = {1: [()]}
     for n in range(2, order + 1):
-        found = set()
-
-        def grow(left, smallest, kids):
-            if left == 0:
-                found.add(tuple(sorted(kids)))
-                return
-            for size in range(1, left + 1):
-                for t in by_size[size]:
-                    if (size, t) >= smallest:
-                        grow(left - size, (size, t), [*kids, t])
-
-        grow(n - 1, (0, ()), [])
+        found: set[tuple] = set()
+        _grow(by_size, found, n - 1, (0, ()), [])
         by_size[n] = sorted(found)
     return [(n, t) for n in range(1, order + 1) for t in by_size[n]]
 
@@ -107,9 +109,7 @@ def test_the_weights_meet_the_order_conditions(name, order):
     }[name]
     if order == 3:
         weights[[0, 8, 11]] = dp.BHH
-    worst = max(
-        abs(weights @ _stage_weights(t, A) - 1.0 / _gamma(t)) for _, t in _trees(order)
-    )
+    worst = max(abs(weights @ _stage_weights(t, A) - 1.0 / _gamma(t)) for _, t in _trees(order))
     assert worst <= TOL_CONDITION, (name, worst)
     if order < 8:  # an estimator of exactly that order: some tree of the next order fails
         nxt = max(abs(weights @ _stage_weights(t, A) - 1.0 / _gamma(t))
@@ -287,7 +287,9 @@ def test_dense_output_is_as_accurate_inside_the_steps_as_at_their_ends():
     while s.status == "running":
         s.step()
         tm = 0.5 * (s.t_old + s.t)
-        worst_mid = max(worst_mid, np.abs(s.dense_output()(tm) - [math.cos(tm), -math.sin(tm)]).max())
+        worst_mid = max(
+            worst_mid, np.abs(s.dense_output()(tm) - [math.cos(tm), -math.sin(tm)]).max()
+        )
         worst_end = max(worst_end, np.abs(s.y - [math.cos(s.t), -math.sin(s.t)]).max())
     assert worst_mid <= 2.0 * worst_end + 1e-11, (worst_mid, worst_end)
 
@@ -305,11 +307,12 @@ def test_events_are_located_on_the_interpolant_to_their_tolerance():
         if g_old * g_new < 0:
             sol = s.dense_output()
             eps = 4 * np.finfo(float).eps
-            roots.append(brentq(lambda t: sol(t)[0] - 0.5, s.t_old, s.t, xtol=eps, rtol=eps))
+            g = lambda t, sol=sol: sol(t)[0] - 0.5  # noqa: E731
+            roots.append(brentq(g, s.t_old, s.t, xtol=eps, rtol=eps))
         g_old = g_new
     exact = sorted(
-        r for k in range(3) for r in (math.pi / 3 + 2 * math.pi * k, 5 * math.pi / 3 + 2 * math.pi * k)
-        if r < 15.0
+        r + 2 * math.pi * k for k in range(3) for r in (math.pi / 3, 5 * math.pi / 3)
+        if r + 2 * math.pi * k < 15.0
     )  # fmt: skip
     assert len(roots) == len(exact) == 5
     np.testing.assert_allclose(roots, exact, rtol=0, atol=1e-9)
@@ -358,11 +361,13 @@ def test_no_private_scipy_name_is_imported_by_the_package():
 _HASH_RUN = (
     "import hashlib, math, numpy as np\n"
     "from pidpbc_pin.simulation.dop853 import Dop853\n"
-    "f = lambda t, y: np.array([y[1], -math.sin(y[0]) - 0.1 * y[1] + math.cos(1.3 * t), y[0] * y[1]])\n"
+    "f = lambda t, y: np.array([y[1], -math.sin(y[0]) - 0.1 * y[1] + math.cos(1.3 * t),\n"
+    "                           y[0] * y[1]])\n"
     "s = Dop853(f, 0.0, np.array([1.0, 0.0, 0.5]), 20.0, rtol=1e-9, atol=1e-11)\n"
     "h = hashlib.sha256()\n"
     "while s.status == 'running':\n"
-    "    s.step(); h.update(s.y.tobytes()); h.update(s.dense_output()(0.5 * (s.t_old + s.t)).tobytes())\n"
+    "    s.step(); h.update(s.y.tobytes())\n"
+    "    h.update(s.dense_output()(0.5 * (s.t_old + s.t)).tobytes())\n"
     "print(h.hexdigest(), s.nfev)\n"
 )
 

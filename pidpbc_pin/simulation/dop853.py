@@ -161,7 +161,8 @@ for _j, _b, _e in (
 A[12, :12] = B  # the 13th stage is the step's end
 #: the 3rd-order solution's weights (stages 0, 8, 11): e3 = sum b k - (these) k
 BHH = np.array(
-    [0.244094488188976377952755905512, 0.733846688281611857341361741547, 0.0220588235294117647058823529412]
+    [0.244094488188976377952755905512, 0.733846688281611857341361741547,
+     0.0220588235294117647058823529412]
 )  # fmt: skip
 #: the interpolant's F_3..F_6 = h D @ k (stages 0..15)
 D = np.zeros((4, 16))
