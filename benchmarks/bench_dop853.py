@@ -1,17 +1,18 @@
-"""The integrator's own overhead: scipy's DOP853 against LeanDOP853, in one run.
+"""The integrator's own overhead: scipy's DOP853 against the package's ``Dop853``, in one run.
 
-``LeanDOP853`` (:mod:`pidpbc_pin.simulation.dop853`) takes scipy's steps bit for bit with
-less NumPy work around each stage. Every figure below is a CPU time, the minimum over
-``--repeats`` interleaved rounds, so both classes see the same machine load:
+``Dop853`` (:mod:`pidpbc_pin.simulation.dop853`) is the package's own DOP853 (Hairer's
+tableau and step control, the stage arithmetic compiled); scipy's public
+``scipy.integrate.DOP853`` is the reference. Every figure below is a CPU time, the minimum
+over ``--repeats`` interleaved rounds, so both classes see the same machine load:
 
 1. **the engine**, the Sec. 6.2 run of ``bench_engine`` (inclined cart-pendulum, paper gains,
-   set-point jump at 5 s, 10 s, rtol 1e-9, atol 1e-11) with scipy's class and with the lean
-   one: ``n_out=2``, ``n_out=1001`` (samples not read) and ``n_out=1001`` with every recorded
-   signal read (bench_engine's item 1 ratio, read / 2 samples), and bench_engine's item 2
-   ratio (``n_out=2`` over a bare ``solve_ivp(method="DOP853")`` on the same Pinocchio calls);
-   the runs of both classes are checked to be identical (states and ``nfev``);
-2. **bare loops**: the same bare closed loop under ``solve_ivp`` with scipy's class and with
-   the lean one (``solve_ivp`` accepts an ``OdeSolver`` class);
+   set-point jump at 5 s, 10 s, rtol 1e-9, atol 1e-11) with scipy's class and with the
+   package's: ``n_out=2``, ``n_out=1001`` (samples not read) and ``n_out=1001`` with every
+   recorded signal read (bench_engine's item 1 ratio, read / 2 samples), and bench_engine's
+   item 2 ratio (``n_out=2`` over a bare ``solve_ivp(method="DOP853")`` on the same
+   Pinocchio calls); how far the runs of the two classes are apart (states, ``nfev``);
+2. **bare loops**: the same bare closed loop under ``solve_ivp(method="DOP853")`` and
+   stepped by ``Dop853`` directly (the same two segments and jump of z1);
 3. **the integrator alone**: a 6-state linear ODE whose vector field is one small matrix
    product, stepped with and without the dense output of every step; the solver's cost a
    step beyond its vector-field evaluations.
@@ -46,6 +47,7 @@ from bench_engine import (  # noqa: E402
     SCENARIO,
     SETPOINTS,
     T_FINAL,
+    bare_rhs,
     bare_run,
 )
 
@@ -58,9 +60,33 @@ def _timed(fn: Callable[[], Any]) -> tuple[float, Any]:
     return time.process_time() - t0, out
 
 
-def _bare(ctrl: pp.PIDPBC, method: Any) -> Callable[[], tuple[np.ndarray, int]]:
-    """bench_engine's bare loop (the four Pinocchio calls and the kernel) with ``method``."""
-    return lambda: bare_run(ctrl, method)
+def _bare_own(ctrl: pp.PIDPBC) -> tuple[np.ndarray, int]:
+    """bench_engine's bare run (its field, segments and jump of z1) stepped by ``Dop853``:
+    (final (q, qdot) in the paper's order, nfev)."""
+    from pidpbc_pin.simulation.dop853 import Dop853
+
+    robot = ctrl.robot
+    n, idx = robot.n, robot.velocity_index
+    ((t_switch, q_switch),) = SETPOINTS
+    c2 = ctrl.with_setpoint(q_switch)
+    count = [0]
+    x = np.zeros(2 * n + robot.m)
+    x[idx] = Q0
+    x[2 * n :] = ctrl.initial_integrator(Q0)
+    for c, (ta, tb) in ((ctrl, (0.0, t_switch)), (c2, (t_switch, T_FINAL))):
+        if ta > 0:
+            x[2 * n :] = ctrl.state_jump(c2, x[2 * n :])
+        s = Dop853(bare_rhs(c, count), ta, x, tb, rtol=RTOL, atol=ATOL)
+        while s.status == "running":
+            s.step()
+        x = s.y.copy()
+    return np.concatenate([x[:n][idx], x[n : 2 * n][idx]]), count[0]
+
+
+def _bare(ctrl: pp.PIDPBC, own: bool) -> Callable[[], tuple[np.ndarray, int]]:
+    """bench_engine's bare loop (the four Pinocchio calls and the kernel) under
+    ``solve_ivp(DOP853)`` or stepped by ``Dop853``."""
+    return (lambda: _bare_own(ctrl)) if own else (lambda: bare_run(ctrl, "DOP853"))
 
 
 def _linear_ode(cls: Any, dense: bool) -> tuple[int, int]:
@@ -92,22 +118,24 @@ def _engine_runs(ctrl: pp.PIDPBC) -> dict[str, Callable[[], Any]]:
 
 
 def _round(ctrl: pp.PIDPBC, best: dict[tuple[str, bool], float], out: dict[Any, Any]) -> None:
-    """One interleaved round: every measure once with scipy's class, once with the lean."""
+    """One interleaved round: every measure once with scipy's class, once with Dop853."""
     from scipy.integrate import DOP853
 
-    from pidpbc_pin.simulation.dop853 import LeanDOP853
+    from pidpbc_pin.simulation.dop853 import Dop853
 
     runs = _engine_runs(ctrl)
+    original = continuous.solver_class
     for lean in (False, True):
-        cls = LeanDOP853 if lean else DOP853
-        continuous._LEAN_DOP853 = lean
+        cls = Dop853 if lean else DOP853
+        if not lean:  # scipy's public class in the engine
+            continuous.solver_class = lambda method: DOP853  # type: ignore[assignment]
         try:
             for key, fn in runs.items():
                 dt, out[key, lean] = _timed(fn)
                 best[key, lean] = min(best.get((key, lean), math.inf), dt)
         finally:
-            continuous._LEAN_DOP853 = True
-        dt, out["bare", lean] = _timed(_bare(ctrl, cls))
+            continuous.solver_class = original
+        dt, out["bare", lean] = _timed(_bare(ctrl, lean))
         best["bare", lean] = min(best.get(("bare", lean), math.inf), dt)
         for dense in (False, True):
             dt, out["ode", dense, lean] = _timed(lambda: _linear_ode(cls, dense))  # noqa: B023
@@ -117,30 +145,31 @@ def _round(ctrl: pp.PIDPBC, best: dict[tuple[str, bool], float], out: dict[Any, 
 
 def _report(best: dict[tuple[str, bool], float], out: dict[Any, Any]) -> None:
     ms = {k: v * 1e3 for k, v in best.items()}
-    same = all(
-        np.array_equal(out[key, False].q, out[key, True].q)
-        and out[key, False].nfev == out[key, True].nfev
-        for key in ("2", "lazy", "read")
+    apart = max(
+        float(np.abs(out[key, False].q - out[key, True].q).max()) for key in ("lazy", "read")
     )
-    print("1. the engine (Sec. 6.2, 10 s), scipy's DOP853 -> LeanDOP853")
+    print("1. the engine (Sec. 6.2, 10 s), scipy's DOP853 -> Dop853")
     for key, label in (("2", "n_out=2"), ("lazy", "n_out=1001, not read"), ("read", "read")):
         print(
             f"   {label:22s} {ms[key, False]:7.1f} ms -> {ms[key, True]:7.1f} ms "
             f"({ms[key, True] / ms[key, False]:.2f}x)"
         )
-    print(f"   runs identical (q, nfev): {same}; nfev {out['2', True].nfev} (n_out=2)")
+    print(
+        f"   runs apart by {apart:.2g} in q (1001 samples); nfev {out['2', False].nfev} -> "
+        f"{out['2', True].nfev} (n_out=2)"
+    )
     for lean in (False, True):
-        name = "LeanDOP853" if lean else "scipy DOP853"
+        name = "Dop853" if lean else "scipy DOP853"
         print(
             f"   {name:12s}: read / 2 samples = {ms['read', lean] / ms['2', lean]:.2f} "
             f"(aim <= 1.3); engine / bare solve_ivp(DOP853) = "
             f"{ms['2', lean] / ms['bare', False]:.2f} (aim <= 1.3)"
         )
     nb = out["bare", True][1]
-    print("2. bare closed loop under solve_ivp")
+    print("2. bare closed loop: solve_ivp(DOP853) -> stepped by Dop853")
     print(
-        f"   scipy DOP853 {ms['bare', False]:7.1f} ms   LeanDOP853 {ms['bare', True]:7.1f} ms "
-        f"(nfev {nb}; {ms['bare', True] / ms['bare', False]:.2f}x)"
+        f"   scipy DOP853 {ms['bare', False]:7.1f} ms   Dop853 {ms['bare', True]:7.1f} ms "
+        f"(nfev {out['bare', False][1]} -> {nb}; {ms['bare', True] / ms['bare', False]:.2f}x)"
     )
     print("3. the integrator alone (6-state linear ODE, 200 s), cost a step")
     for key, dense in (("ode", False), ("ode_dense", True)):
@@ -148,7 +177,7 @@ def _report(best: dict[tuple[str, bool], float], out: dict[Any, Any]) -> None:
         per = {lean: best[key, lean] / steps * 1e6 for lean in (False, True)}
         print(
             f"   {'with' if dense else 'without'} dense output: scipy {per[False]:6.1f} us, "
-            f"lean {per[True]:6.1f} us a step ({steps} steps, {nfev / steps:.1f} evaluations "
+            f"Dop853 {per[True]:6.1f} us a step ({steps} steps, {nfev / steps:.1f} evaluations "
             f"a step; {per[False] / per[True]:.2f}x)"
         )
 
@@ -160,7 +189,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from pidpbc_pin import _kernels
 
     if _kernels.torque_exact_compiled is None:
-        print("Numba is not installed: LeanDOP853 and the bare loop need it; skipped")
+        print("Numba is not installed: Dop853 and the bare loop need it; skipped")
         return 0
     ctrl = SCENARIO.controller()
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")

@@ -136,17 +136,17 @@ def _signal_floor(robot: pp.Robot, tr: pp.Trajectory) -> float:
 
 
 def _recording_split(run: Callable[[], pp.Trajectory], repeats: int) -> dict[str, float]:
-    """Where the recording of the states goes, from runs with a timed LeanDOP853 (minimum
+    """Where the recording of the states goes, from runs with a timed Dop853 (minimum
     over ``repeats``): the extra stages of the dense output [s] (in the steps, or together
     at the flushes), the holding and writing of the samples [s] (``sample_later`` and
     ``flush_samples`` without those stages)."""
     from pidpbc_pin.simulation import continuous
-    from pidpbc_pin.simulation.dop853 import LeanDOP853
+    from pidpbc_pin.simulation.dop853 import Dop853
 
     acc = {"extra": 0.0, "sampling": 0.0}
     clock = time.perf_counter
 
-    class Timed(LeanDOP853):
+    class Timed(Dop853):
         def _extra_stages(self) -> None:
             t0 = clock()
             super()._extra_stages()
