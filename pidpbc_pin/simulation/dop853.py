@@ -2,11 +2,11 @@
 
 The engine's continuous runs step with :class:`Dop853`: a self-contained implementation of
 the method as E. Hairer and G. Wanner publish it (E. Hairer, S.P. Norsett, G. Wanner,
-*Solving Ordinary Differential Equations I. Nonstiff Problems*, 2nd ed., Springer 1993,
-Sec. II.5 (the method, from Prince and Dormand 1981), II.4 (step-size control and the
-starting step), II.6 (dense output); and Hairer's Fortran code ``dop853.f``, version of
-25 April 1996, which prints the coefficients). Its own code uses NumPy and Numba only;
-nothing of scipy.
+*Solving Ordinary Differential Equations I. Nonstiff Problems*, 2nd ed., Springer 1993:
+Sec. II.4 for the step-size control and the starting step; the method, its 8(5,3) error
+estimate and its 7th-order dense output as in Hairer's Fortran code ``dop853.f`` that goes
+with the book (version of 25 April 1996, which refers to Sec. II.6 and prints the
+coefficients). Its own code uses NumPy and Numba only; nothing of scipy.
 
 **Coefficients.** The nodes, the Butcher matrix, the weights, the two embedded error
 estimators and the seven coefficients of the dense output are mathematical constants,
@@ -26,7 +26,7 @@ on every rooted tree), so a mistyped digit fails there.
     \\qquad y_{new} = y + h \\sum_s b_s k_s,
 
 with :math:`k_1 = f(t, y)` the last stage of the previous step (FSAL); the error norm of
-DOP853 (HNW I, Sec. II.10, the code's ``ERR``) combines the 5th-order estimate
+DOP853 (the code's ``ERR``) combines the 5th-order estimate
 :math:`e_5 = \\sum_s E_{5,s} k_s` and the 3rd-order one
 :math:`e_3 = \\sum_s b_s k_s - (\\hat b_1 k_1 + \\hat b_9 k_9 + \\hat b_{12} k_{12})`:
 
@@ -37,7 +37,7 @@ DOP853 (HNW I, Sec. II.10, the code's ``ERR``) combines the 5th-order estimate
     sc_i = \\mathrm{atol}_i + \\mathrm{rtol} \\max(|y_i|, |y_{new,i}|).
 
 The step is accepted when err < 1 and the next size is
-:math:`h_{new} = h \\min(10, \\max(0.2, 0.9\\, \\mathrm{err}^{-1/8}))` (HNW I, eq. (4.13)
+:math:`h_{new} = h \\min(10, \\max(0.2, 0.9\\, \\mathrm{err}^{-1/8}))` (HNW I, Sec. II.4,
 with safety 0.9 as in ``dop853.f``; the bounds [0.2, 10] are those of scipy's
 ``solve_ivp``, which the engine used before, where ``dop853.f``'s defaults are [0.333, 6]),
 capped at h after a rejection; a rejected step is retried with the factor
@@ -46,7 +46,7 @@ capped at h after a rejection; a rejected step is retried with the factor
 rejected attempt costs 11 evaluations. A step size below 10 ulps of t fails the run. The
 first step is HNW's starting-step algorithm (Sec. II.4) with RMS norms and exponent 1/8.
 
-**Dense output** of order 7 (HNW I, Sec. II.6): three more stages
+**Dense output** of order 7 (HNW I, Sec. II.6; ``dop853.f``'s ``CONTD8``): three more stages
 :math:`k_{14..16}` at :math:`c = 0.1, 0.2, 7/9` from :math:`k_1..k_{13}` (:math:`k_{13} =
 f(t+h, y_{new})`), and with :math:`\\theta = (t - t_{old})/h`, :math:`\\bar\\theta = 1-\\theta`
 
