@@ -405,8 +405,7 @@ class Dop853:
             raise ValueError("`atol` must be non-negative.")
         self.status = "running"
         self.nfev, self.njev, self.nlu = 0, 0, 0
-        self.fun = self._as_array_field(fun, t0, y)
-        self.f = self.fun(self.t, y)
+        self.fun, self.f = self._as_array_field(fun, self.t, y)
         self.nfev += 1
         self.K = np.zeros((16, n))  # the stages of the last step (rows as in the tableau)
         self.f_new = self.f  # f at the end of the last step
@@ -423,18 +422,18 @@ class Dop853:
         self._pending.flush = self.flush_samples
 
     def _as_array_field(self, fun: Callable[..., Any], t0: float, y: np.ndarray) -> Any:
-        """``fun`` itself where it returns float64 arrays of y's shape, else a wrapper that
-        makes them (a list, a scalar where n = 1)."""
+        """(``fun`` itself where it returns float64 arrays of y's shape, else a wrapper that
+        makes them (a list, a scalar where n = 1); f(t0, y0)): one evaluation."""
         f0 = fun(t0, y.copy())
         if type(f0) is np.ndarray and f0.dtype == np.float64 and f0.shape == y.shape:
-            return fun
+            return fun, f0
         shape = y.shape
 
         def as_array(t: float, x: np.ndarray) -> np.ndarray:
             return np.array(np.broadcast_to(np.asarray(fun(t, x), dtype=float), shape))
 
-        as_array(t0, y.copy())  # raises here, once, where the shape cannot be made
-        return as_array
+        # raises here, where the shape cannot be made
+        return as_array, np.array(np.broadcast_to(np.asarray(f0, dtype=float), shape))
 
     def _initial_step(self) -> float:
         """HNW I, Sec. II.4: h0 = 0.01 |y0| / |f0| (RMS norms scaled by atol + rtol |y0|),
