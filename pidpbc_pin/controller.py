@@ -862,7 +862,7 @@ class PIDPBC:
         robot = self.robot
         samples = validation.samples(samples)
         seed = validation.seed(seed)
-        box = validation.domain(robot, domain)
+        box = validation.domain(robot, domain, centre=self.q_star)
         qs = np.random.default_rng(seed).uniform(box[0], box[1], size=(samples, robot.n))
         results = [_a5(self, qs)]
         if self.derivative == "filtered":

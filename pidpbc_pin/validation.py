@@ -27,8 +27,11 @@ if TYPE_CHECKING:
     from .robot import Robot
 
 __all__ = [
+    "LIMIT_ROUNDING",
     "MAX_SAMPLES",
+    "centred_domain",
     "domain",
+    "require_inside",
     "flag",
     "number",
     "positive",
@@ -44,6 +47,11 @@ __all__ = [
 #: :meth:`~pidpbc_pin.PIDPBC.check_gains`, the analysis functions), checked before
 #: allocating: several seeds give more evidence at bounded memory and time.
 MAX_SAMPLES = 100_000
+
+#: Relative distance (to max(1, |bound|)) by which a set point may lie outside a joint's
+#: URDF limit and still count as on it (CAD files round pi and limits to a few digits):
+#: the default domain then reaches out to the set point instead of excluding it.
+LIMIT_ROUNDING = 1e-6
 
 _REALS = (int, float, np.integer, np.floating)
 
@@ -238,15 +246,50 @@ def _box(value: object, n: int, names: Sequence[str]) -> tuple[FloatArray, Float
     return arr[0].copy(), arr[1].copy()
 
 
-def domain(robot: Robot, value: object) -> tuple[FloatArray, FloatArray]:
+def centred_domain(robot: Robot, centre: object = None) -> tuple[FloatArray, FloatArray]:
+    """The default sampling box (lower, upper), (n,) each, centred on a set point.
+
+    ``centre=None``: :meth:`~pidpbc_pin.Robot.default_domain` (the URDF limits; [-pi, pi]
+    for continuous joints and revolute joints without usable limits; +-span for prismatic
+    joints without limits). With a set point q* (n,): a coordinate without usable limits
+    gets :math:`[q^\\star_i - \\pi, q^\\star_i + \\pi]` (a revolute or continuous joint) or
+    :math:`q^\\star_i \\pm` :data:`~pidpbc_pin.robot.DEFAULT_PRISMATIC_SPAN` (a prismatic
+    one), so that a q* just past pi (CAD rounding: 3.14159268) still lies inside; a limited
+    joint keeps its limits, moved out to q*_i when q*_i lies outside them by at most
+    :data:`LIMIT_ROUNDING` relative (a rounded limit), never further.
+
+    This is the one place where a domain defaults: :func:`domain` with ``centre``,
+    :func:`~pidpbc_pin.tune_gains`, :meth:`~pidpbc_pin.PIDPBC.check_gains`,
+    :func:`~pidpbc_pin.region_of_attraction` use it.
+    """
+    lo, hi = (np.array(x, dtype=float) for x in robot.default_domain())
+    if centre is None:
+        return lo, hi
+    c = state_vector(robot, centre, "q*")
+    limited = np.isfinite(robot.position_limits()[0])
+    for i in range(robot.n):
+        if not limited[i]:
+            span = (hi[i] - lo[i]) / 2.0
+            lo[i], hi[i] = c[i] - span, c[i] + span
+            continue
+        tol = LIMIT_ROUNDING * max(1.0, abs(lo[i]), abs(hi[i]))
+        if lo[i] - tol <= c[i] < lo[i]:
+            lo[i] = c[i]
+        if hi[i] < c[i] <= hi[i] + tol:
+            hi[i] = c[i]
+    return lo, hi
+
+
+def domain(robot: Robot, value: object, centre: object = None) -> tuple[FloatArray, FloatArray]:
     """A sampling box (lower, upper), two read-only arrays (n,) in the order q = (q_u, q_a).
 
-    ``None``: :meth:`~pidpbc_pin.Robot.default_domain`; a pair of arrays of size n; or a
-    dict ``{joint: (lower, upper)}`` overriding the default box for some joints.
-    ``lower == upper`` fixes a coordinate. Bounds must be finite with lower <= upper.
+    ``None``: the default box, :func:`centred_domain` (centred on ``centre``, a set point,
+    when given); a pair of arrays of size n; or a dict ``{joint: (lower, upper)}``
+    overriding the default box for some joints. ``lower == upper`` fixes a coordinate.
+    Bounds must be finite with lower <= upper.
     """
     n, names = robot.n, robot.coordinate_names
-    lo, hi = (np.array(x, dtype=float) for x in robot.default_domain())
+    lo, hi = centred_domain(robot, centre)
     if isinstance(value, Mapping):
         for key, bounds in value.items():
             if key not in names:
@@ -275,6 +318,29 @@ def domain(robot: Robot, value: object) -> tuple[FloatArray, FloatArray]:
     lo.setflags(write=False)
     hi.setflags(write=False)
     return lo, hi
+
+
+def require_inside(
+    robot: Robot, q: FloatArray, box: tuple[FloatArray, FloatArray], what: str = "q*"
+) -> None:
+    """Raise :class:`~pidpbc_pin.errors.ConfigurationError` unless ``q`` lies in the box,
+    naming each coordinate outside with its value and bound at full precision (so that a
+    value past a bound by 1e-9 does not read as inside at four digits)."""
+    lo, hi = box
+    out = [i for i in range(robot.n) if not lo[i] <= q[i] <= hi[i]]
+    if not out:
+        return
+    parts = []
+    for i in out:
+        side, b = ("below the lower", lo[i]) if q[i] < lo[i] else ("above the upper", hi[i])
+        parts.append(
+            f"{robot.coordinate_names[i]} = {float(q[i])!r} is {side} bound {float(b)!r} "
+            f"(by {abs(float(q[i]) - float(b)):.3g})"
+        )
+    raise ConfigurationError(
+        f"the domain must contain {what}: " + "; ".join(parts) + " (omit the domain for one "
+        f"centred on {what})"
+    )
 
 
 def positive(

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .. import validation
+from .. import _kernels, validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, domain_text, evidence, evidence_text
 from ._types import Box, DomainLike
@@ -57,7 +57,19 @@ if TYPE_CHECKING:
     from ..robot import Robot
     from ..simulation import Controller
 
-__all__ = ["MD_TOLERANCE", "QuadraticLyapunov", "RegionEstimate", "region_of_attraction"]
+__all__ = [
+    "MD_TOLERANCE",
+    "QuadraticLyapunov",
+    "RegionEstimate",
+    "TorqueLimitsLike",
+    "region_of_attraction",
+    "torque_limit",
+]
+
+#: ``torque_limits`` of the analysis functions: ``"urdf"`` (the URDF's ``<limit effort>``
+#: where declared), ``None`` (no limit), a bound b > 0 (scalar or (m,), ``inf`` for none)
+#: meaning :math:`|\tau_i| \le b_i` [N] or [N m].
+TorqueLimitsLike = str | float | ArrayLike | None
 
 #: Relative smallest eigenvalue of M_d under which M_d counts as not positive definite.
 MD_TOLERANCE = 1e-9
@@ -101,18 +113,21 @@ class _Bank:
     the blocks of M(q_u), V_u(q_u) and V_N(q_u), from which K(q_u), M_d(q_u) and V_d(q) of
     any gains follow by a few vectorised products (eq. (15) [bark0], (32) [mdph], (34) [vdph])."""
 
-    def __init__(self, robot: Robot, qs: np.ndarray) -> None:
+    def __init__(self, robot: Robot, qs: np.ndarray, potentials: bool = True) -> None:
         s, m = robot.s, robot.m
         N = len(qs)
         self.qs = qs
         self.s, self.m = s, m
         Ms = np.empty((N, robot.n, robot.n))
-        self.Vu = np.empty(N)
-        self.VN = np.empty((N, m))
+        # V_u and V_N (a quadrature each) only when asked: A5 and A7 need M alone
+        self.Vu = np.zeros(N)
+        self.VN = np.zeros((N, m))
         for k, q in enumerate(qs):
             Ms[k] = robot.mass_matrix(q)
-            self.Vu[k] = robot.unactuated_potential(q[:s]) if s else 0.0
-            self.VN[k] = robot.coupling_potential(q[:s])
+            if potentials:
+                self.Vu[k] = robot.unactuated_potential(q[:s]) if s else 0.0
+                self.VN[k] = robot.coupling_potential(q[:s])
+        self.M = Ms
         self.mau = Ms[:, s:, :s]
         self.maa = Ms[:, s:, s:]
         self.X = np.linalg.solve(self.maa, self.mau)  # m_aa^-1 m_au, (N, m, s)
@@ -128,6 +143,16 @@ class _Bank:
         """det K(q_u) of eq. (15) [bark0] at every sample, (N,)."""
         K = ke * np.eye(self.m) + KD @ (ka * self.P1 + ku * self.P2)
         return np.linalg.det(K)
+
+    def desired_inertia(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
+        """M_d(q_u) of eq. (32) [mdph] at every sample, (N, n, n)."""
+        A = ke * ku * self.mus + ke * ka * self.W + (ka - ku) ** 2 * (self.XT @ KD @ self.X)
+        B = ke * ka * self.mau + ka * (ka - ku) * (KD @ self.X)
+        D = ke * ka * self.maa + ka**2 * KD
+        return np.concatenate(
+            [np.concatenate([A, np.swapaxes(B, 1, 2)], axis=2), np.concatenate([B, D], axis=2)],
+            axis=1,
+        )
 
     def inertia_ratio(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
         """min eig(M_d) / max |eig(M_d)| of eq. (32) [mdph] at every sample, (N,)."""
@@ -153,6 +178,161 @@ class _Bank:
         """V_d(q) of eq. (34) [vdph] at every sample, (N,)."""
         w = ka * (self.qa - qa_star) + (ka - ku) * (self.VN - VN_star)
         return ke * ku * self.Vu + 0.5 * np.einsum("ki,ij,kj->k", w, KI, w)
+
+
+class _TorqueBank:
+    """The torque of the exact-derivative law (eq. (14) [bark]) along velocity rays, for
+    any gains, from gain-independent parts computed once.
+
+    At each configuration q_k of a :class:`_Bank` and a direction w_k (N, n), on the ray
+    :math:`\\dot q = \\alpha w_k` with the integrator on its invariant z_1(q) (eq. (24)
+    [z11]), the torque is exactly quadratic in alpha:
+
+    .. math::
+
+        \\tau(\\alpha) = \\nabla_a V - K^{-1}\\big(K_I z_1 + K_D(k_a a_0 + (k_a - k_u) b_0)
+        + \\alpha K_P (k_a w_a + (k_a - k_u) X w_u)
+        + \\alpha^2 K_D (k_a a_2 + (k_a - k_u) b_2)\\big),
+
+    since :math:`S = K_D(k_a a + (k_a - k_u) b)` (eq. (16) [bfS]) with
+    :math:`a = \\ddot q_{0,a}`, :math:`b = X \\ddot q_{0,u} + \\dot X \\dot q_u`, both a
+    constant plus a quadratic form in the velocity (:math:`C(q, \\dot q)\\dot q`,
+    :math:`\\dot X \\dot q_u`). a and b are read off the law's own
+    :func:`~pidpbc_pin._kernels.drift_numpy` with (k_a, k_u, K_D) = (1, 1, I) and
+    (0, -1, I), at v = 0 and v = w. Without cancellation the actuated gravity stays in
+    :math:`\\ddot q_0` and :math:`K_I z_1^\\star = -k_e s_a`.
+    """
+
+    def __init__(self, robot: Robot, bank: _Bank, ws: np.ndarray, cancel: bool) -> None:
+        s, m, n = robot.s, robot.m, robot.n
+        N = len(bank.qs)
+        self.bank, self.ws, self.cancel = bank, ws, cancel
+        eye, zero = np.eye(m), np.zeros(n)
+        self.a0, self.a2 = np.empty((N, m)), np.empty((N, m))
+        self.b0, self.b2 = np.empty((N, m)), np.empty((N, m))
+        self.gVa = np.empty((N, m))
+        for k, (q, w) in enumerate(zip(bank.qs, ws, strict=True)):
+            X = bank.X[k]
+            out = []
+            for v in (zero, w):
+                t = robot.terms(q, v)
+                for ka, ku in ((1.0, 1.0), (0.0, -1.0)):
+                    out.append(
+                        _kernels.drift_numpy(t.M, t.C, t.grad_V, X, v, s, ka, ku, eye, cancel)
+                    )
+            self.a0[k], self.b0[k] = out[0], out[1]
+            self.a2[k], self.b2[k] = out[2] - out[0], out[3] - out[1]
+            self.gVa[k] = t.grad_V[s:]
+        self.yw = np.einsum("kij,kj->ki", bank.X, ws[:, :s])  # X w_u, (N, m)
+        self.wa = ws[:, s:]
+
+    def coefficients(
+        self,
+        ke: float,
+        ka: float,
+        ku: float,
+        KP: np.ndarray,
+        KI: np.ndarray,
+        KD: np.ndarray,
+        qa_star: np.ndarray,
+        VN_star: np.ndarray,
+        s_a: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(c, beta, gamma), each (N, m): tau(alpha) = c + beta alpha + gamma alpha^2."""
+        b = self.bank
+        m = b.m
+        K = ke * np.eye(m) + KD @ (ka * b.P1 + ku * b.P2)
+        z1 = ka * (b.qa - qa_star) + (ka - ku) * (b.VN - VN_star)
+        r0 = z1 @ KI.T + (ka * self.a0 + (ka - ku) * self.b0) @ KD.T
+        if not self.cancel:
+            r0 = r0 - ke * s_a
+        r1 = (ka * self.wa + (ka - ku) * self.yw) @ KP.T
+        r2 = (ka * self.a2 + (ka - ku) * self.b2) @ KD.T
+        sol = np.linalg.solve(K, np.stack([r0, r1, r2], axis=2))  # (N, m, 3)
+        c = -sol[:, :, 0] + (self.gVa if self.cancel else 0.0)
+        return c, -sol[:, :, 1], -sol[:, :, 2]
+
+
+def _first_crossing(
+    c: np.ndarray, beta: np.ndarray, gamma: np.ndarray, limit: np.ndarray
+) -> np.ndarray:
+    """Per row, the smallest alpha >= 0 where some |c_i + beta_i alpha + gamma_i alpha^2|
+    reaches limit_i (0 where it already does at alpha = 0, inf where it never does), (N,)."""
+    best = np.full(c.shape, np.inf)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for sign in (1.0, -1.0):
+            d = c - sign * limit  # gamma a^2 + beta a + d = 0
+            lin = np.abs(gamma) <= 1e-12 * (np.abs(beta) + np.abs(d) + 1e-300)
+            r_lin = np.where(lin & (beta != 0), -d / np.where(beta != 0, beta, 1.0), np.inf)
+            disc = beta**2 - 4.0 * gamma * d
+            sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+            for root in ((-beta - sq) / (2.0 * gamma), (-beta + sq) / (2.0 * gamma)):
+                r = np.where(lin, r_lin, root)
+                r = np.where(np.isfinite(r) & (r >= 0.0), r, np.inf)
+                best = np.minimum(best, r)
+    best = np.where(np.abs(c) >= limit, 0.0, best)
+    return best.min(axis=1)
+
+
+def _ray_peak(
+    c: np.ndarray, beta: np.ndarray, gamma: np.ndarray, alpha_max: np.ndarray
+) -> np.ndarray:
+    """max |c + beta alpha + gamma alpha^2| over alpha in [0, alpha_max] per row and
+    component, (N, m)."""
+    am = alpha_max[:, None]
+    ends = np.maximum(np.abs(c), np.abs(c + beta * am + gamma * am**2))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        av = np.where(gamma != 0, -beta / (2.0 * np.where(gamma != 0, gamma, 1.0)), -1.0)
+    inside = (av > 0) & (av < am)
+    vertex = np.where(inside, np.abs(c + beta * av + gamma * av**2), 0.0)
+    return np.maximum(ends, vertex)
+
+
+def _unit_directions(rng: np.random.Generator, count: int, n: int) -> np.ndarray:
+    """``count`` seeded unit vectors of R^n (velocity directions of the torque rays)."""
+    d = rng.standard_normal((count, n))
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
+    """The bound b (m,) [N] or [N m] of :math:`|\\tau_i| \\le b_i` from ``torque_limits``,
+    or None when no coordinate is limited.
+
+    ``"urdf"``: the URDF's ``<limit effort>`` of each actuated joint where it declares a
+    finite one > 0 (``robot.effort_limits``), no limit elsewhere; ``None``: no limit; a
+    number or (m,) numbers > 0 (``inf``: no limit on that coordinate).
+    """
+    m = robot.m
+    if torque_limits is None:
+        return None
+    if isinstance(torque_limits, str):
+        if torque_limits != "urdf":
+            raise ConfigurationError(
+                f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m], got "
+                f"{torque_limits!r}"
+            )
+        eff = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
+        lim = np.where(np.isfinite(eff) & (eff > 0), eff, np.inf)
+    else:
+        what = (
+            f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: "
+            f"none), got {torque_limits!r:.60}"
+        )
+        if isinstance(torque_limits, (bool, np.bool_, bytes)):
+            raise ConfigurationError(what)
+        try:
+            arr = np.asarray(torque_limits, dtype=float)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise ConfigurationError(what) from exc
+        if arr.ndim == 0:
+            arr = np.full(m, float(arr))
+        if arr.shape != (m,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
+            raise ConfigurationError(what)
+        lim = arr.copy()
+    if not np.any(np.isfinite(lim)):
+        return None
+    lim.setflags(write=False)
+    return lim
 
 
 def _boundary_samples(
@@ -183,8 +363,8 @@ class RegionEstimate(Result):
             ``level <= minimum``.
         binding: what stops c from growing: ``"A5"`` (det K(q_u) -> 0), ``"A7"`` (M_d loses
             definiteness), ``"domain"`` (the box's boundary), ``"dV/dt"`` (the LQR's
-            Lyapunov derivative stops being negative) or ``"equilibrium"`` (A7 fails at q*:
-            empty region).
+            Lyapunov derivative stops being negative), ``"torque"`` (a sampled state needs
+            more than the torque limit) or ``"equilibrium"`` (A7 fails at q*: empty region).
         binding_q: the configuration (n,) where it binds (paper order).
         binding_state: the state (2 n,) where it binds (LQR), else ``None``.
         detail: the binding constraint in words, with numbers.
@@ -194,6 +374,13 @@ class RegionEstimate(Result):
         extent: (lower, upper) per coordinate of those samples (``None`` if there are none).
         coordinate_names: the coordinate order.
         robot_name: the controller's robot.
+        torque_limit: the bound b (m,) of :math:`|\\tau_i| \\le b_i` [N] or [N m] that the
+            region honours (``inf``: none on that coordinate), or ``None``.
+        peak_torque: max :math:`|\\tau_i|` (m,) over the region's states on the samples
+            (configurations of the interior samples below the level, each with the
+            velocities along one seeded direction up to the level; samples in other
+            components of the sub-level set count too: an upper estimate) [N] or [N m];
+            ``None`` when not computed (LQR).
 
     Summaries, ``to_dict`` and ``to_json`` come from :class:`~pidpbc_pin.reports.Result`.
     """
@@ -216,6 +403,8 @@ class RegionEstimate(Result):
     extent: tuple[np.ndarray, np.ndarray] | None
     coordinate_names: tuple[str, ...]
     robot_name: str = ""
+    torque_limit: np.ndarray | None = None
+    peak_torque: np.ndarray | None = None
     _member: Callable[[np.ndarray, np.ndarray], bool] | None = field(default=None, compare=False)
     _draw: Callable[[np.random.Generator], tuple[np.ndarray, np.ndarray] | None] | None = field(
         default=None, compare=False
@@ -303,6 +492,15 @@ class RegionEstimate(Result):
             + np.array2string(self.binding_q, precision=4, separator=", ")
             + f": {self.detail}"
         )
+        if self.peak_torque is not None:
+            peak = np.array2string(self.peak_torque, precision=4, separator=", ")
+            lim = (
+                "no torque limit"
+                if self.torque_limit is None
+                else "limit |tau| <= "
+                + np.array2string(self.torque_limit, precision=4, separator=", ")
+            )
+            lines.append(f"  peak |tau| over the region {peak} [N]/[N m] ({lim})")
         if self.extent is not None:
             lines.append(
                 "  at rest it reaches "
@@ -349,6 +547,8 @@ class RegionEstimate(Result):
             "extent": None
             if self.extent is None
             else {"lower": self.extent[0], "upper": self.extent[1]},
+            "torque_limit": self.torque_limit,
+            "peak_torque": self.peak_torque,
         }
 
 
@@ -364,6 +564,7 @@ class _PidpbcLevel:
         self.level = -np.inf  # set once the level is known
         self.samples_ok: np.ndarray = np.zeros(0, dtype=bool)
         self.samples_Vd: np.ndarray = np.zeros(0)
+        self.inner: _Bank | None = None  # the interior samples' bank, once computed
 
     def det_ratio(self, q: np.ndarray) -> float:
         return self.ctrl.det_gain(q) / self.det_star
@@ -488,6 +689,7 @@ def _pidpbc_candidates(
     ke, ka, ku, KI, KD = _gains_at(ctrl)
     s = robot.s
     inner, outer = _Bank(robot, qs), _Bank(robot, qb)
+    lev.inner = inner
     det_r = inner.gain_det(ke, ka, ku, KD) / lev.det_star
     md_r = inner.inertia_ratio(ke, ka, ku, KD)
     Vd = inner.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl.coupling_potential_star)
@@ -535,6 +737,74 @@ def _pidpbc_candidates(
     return out
 
 
+def _torque_rays(
+    lev: _PidpbcLevel, ws: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(c, beta, gamma, kinetic) at the interior samples along the directions ws: the
+    torque tau(alpha) = c + beta alpha + gamma alpha^2 on qdot = alpha w, and
+    w^T M_d w / 2, so that H_d = V_d + kinetic alpha^2 (:class:`_TorqueBank`)."""
+    ctrl = lev.ctrl
+    robot, bank = ctrl.robot, lev.inner
+    assert bank is not None
+    s = robot.s
+    ke, ka, ku, KI, KD = _gains_at(ctrl)
+    tb = _TorqueBank(robot, bank, ws, ctrl.cancel_potential)
+    c, beta, gamma = tb.coefficients(
+        ke,
+        ka,
+        ku,
+        ctrl.KP,
+        KI,
+        KD,
+        ctrl.q_star[s:],
+        ctrl.coupling_potential_star,
+        ctrl.potential_slope,
+    )
+    Md = bank.desired_inertia(ke, ka, ku, KD)
+    kinetic = 0.5 * np.einsum("ki,kij,kj->k", ws, Md, ws)
+    return c, beta, gamma, kinetic
+
+
+def _refine_torque(
+    ctrl: PIDPBC,
+    box: tuple[np.ndarray, np.ndarray],
+    x0: np.ndarray,
+    i: int,
+    sign: float,
+    limit: float,
+) -> np.ndarray:
+    """The state (q, v) of smallest H_d where sign tau_i >= limit, from x0 (SLSQP over
+    (q, v), q in the box); x0 when the minimiser fails or leaves the set."""
+    from scipy.optimize import minimize
+
+    n = ctrl.robot.n
+
+    def cons(x: np.ndarray) -> float:
+        try:
+            return float(sign * ctrl.static_torque(x[:n], x[n:])[i] - limit)
+        except PidPbcError:
+            return -1.0
+
+    def H(x: np.ndarray) -> float:
+        return float(ctrl.lyapunov(x[:n], x[n:]))
+
+    bounds = list(zip(box[0], box[1], strict=True)) + [(None, None)] * n
+    try:
+        res = minimize(
+            H,
+            x0,
+            method="SLSQP",
+            bounds=bounds,
+            constraints=[{"type": "ineq", "fun": cons}],
+            options={"maxiter": 60},
+        )
+    except (ValueError, np.linalg.LinAlgError, PidPbcError):  # pragma: no cover
+        return x0
+    x = np.asarray(res.x, dtype=float).copy()
+    x[:n] = np.clip(x[:n], box[0], box[1])
+    return x if cons(x) >= -1e-9 * max(limit, 1.0) and H(x) < H(x0) else x0
+
+
 def _pidpbc_region(
     ctrl: PIDPBC,
     box: tuple[np.ndarray, np.ndarray],
@@ -542,13 +812,15 @@ def _pidpbc_region(
     seed: int,
     det_margin: float,
     refine: bool,
+    limit: np.ndarray | None = None,
 ) -> RegionEstimate:
     """:func:`region_of_attraction` for a PID-PBC (see the module docstring)."""
     robot = ctrl.robot
+    n, s = robot.n, robot.s
     lo, hi = box
     rng = np.random.default_rng(seed)
-    qs = rng.uniform(lo, hi, size=(samples, robot.n))
-    nb = max(4 * robot.n, samples // 4)
+    qs = rng.uniform(lo, hi, size=(samples, n))
+    nb = max(4 * n, samples // 4)
     qb, faces = _boundary_samples(rng, lo, hi, nb)
     lev = _PidpbcLevel(ctrl, det_margin)
     Vd_star = ctrl.desired_potential(ctrl.q_star)
@@ -556,7 +828,37 @@ def _pidpbc_region(
     level, binding, where, what = min(candidates, key=lambda c: c[0])
     if binding != "equilibrium" and any(c[1] == "equilibrium" for c in candidates):
         level, binding, where, what = next(c for c in candidates if c[1] == "equilibrium")
+    state: np.ndarray | None = None
+    ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
+    c, beta, gamma, kinetic = _torque_rays(lev, ws)
+    ok = lev.samples_ok & (kinetic > 0)
+    if limit is not None and binding != "equilibrium":
+        alpha = _first_crossing(c, beta, gamma, limit)
+        H = np.where(ok & np.isfinite(alpha), lev.samples_Vd + kinetic * alpha**2, np.inf)
+        k = int(np.argmin(H))
+        if H[k] < level:
+            x = np.concatenate([qs[k], alpha[k] * ws[k]])
+            tau = c[k] + beta[k] * alpha[k] + gamma[k] * alpha[k] ** 2
+            i = int(np.argmax(np.abs(tau) / limit))
+            sign = 1.0 if tau[i] >= 0 else -1.0
+            if refine:
+                x = _refine_torque(ctrl, box, x, i, sign, float(limit[i]))
+            level, binding, where, state = float(ctrl.lyapunov(x[:n], x[n:])), "torque", x[:n], x
+            unit = "N" if robot.joint_kinds[s + i] == "prismatic" else "N m"
+            what = (
+                f"|tau| of {robot.coordinate_names[s + i]} reaches its limit "
+                f"{float(limit[i]):.4g} {unit} at this state (qdot = "
+                + np.array2string(x[n:], precision=4, separator=", ")
+                + ")"
+            )
     lev.level = level = max(level, Vd_star)
+    below = ok & (lev.samples_Vd <= level)
+    alpha_max = np.sqrt(np.maximum(level - lev.samples_Vd, 0.0) / np.where(ok, kinetic, 1.0))
+    peak = (
+        _ray_peak(c[below], beta[below], gamma[below], alpha_max[below]).max(axis=0)
+        if np.any(below)
+        else np.abs(ctrl.static_torque(ctrl.q_star, np.zeros(n)))
+    )
     good = lev.samples_ok & (lev.samples_Vd <= level)
     inside = [] if level <= Vd_star else [q for q in qs[good] if lev.member(q, 0 * q)]
     extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if inside else None
@@ -567,7 +869,7 @@ def _pidpbc_region(
         minimum=float(Vd_star),
         binding=binding,
         binding_q=np.asarray(where, dtype=float),
-        binding_state=None,
+        binding_state=state,
         detail=what,
         samples=samples,
         boundary_samples=nb,
@@ -577,6 +879,8 @@ def _pidpbc_region(
         extent=extent,
         coordinate_names=robot.coordinate_names,
         robot_name=robot.name,
+        torque_limit=None if limit is None else np.array(limit),
+        peak_torque=np.asarray(peak, dtype=float),
         _member=lev.member,
         _draw=functools.partial(lev.draw, box=box),
     )
@@ -631,7 +935,12 @@ def _ball(rng: np.random.Generator, count: int, dim: int) -> np.ndarray:
 
 
 def _quadratic_region(
-    ctrl: QuadraticLyapunov, box: Box, samples: int, seed: int, refine: bool
+    ctrl: QuadraticLyapunov,
+    box: Box,
+    samples: int,
+    seed: int,
+    refine: bool,
+    limit: np.ndarray | None = None,
 ) -> RegionEstimate:
     """:func:`region_of_attraction` for a controller with a quadratic Lyapunov function
     :math:`V = \\tilde x^\\top P \\tilde x`, :math:`\\tilde x = (q - q^\\star, \\dot q)`.
@@ -670,9 +979,18 @@ def _quadratic_region(
     def rate(e: np.ndarray) -> float:
         return ctrl.lyapunov_rate(q_star + e[:n], e[n:])
 
+    torque = getattr(ctrl, "torque", None) if limit is not None else None
     for _ in range(2):
         E = np.sqrt(level) * np.linalg.solve(L.T, _ball(rng, samples, 2 * n).T).T
         Vs = np.einsum("ki,ij,kj->k", E, P, E)
+        if torque is not None:
+            assert limit is not None
+            over = np.array([np.max(np.abs(torque(q_star + e[:n], e[n:])) / limit) for e in E])
+            hit = (over > 1.0) & (Vs < level)
+            if np.any(hit):
+                k = int(np.flatnonzero(hit)[np.argmin(Vs[hit])])
+                level, binding, where = float(Vs[k]), "torque", E[k]
+                detail = f"|tau| reaches {over[k]:.3g} times its limit at this state"
         rates = np.array([rate(e) for e in E])
         bad = (rates >= 0.0) & (Vs > 0.0)
         if np.any(bad):
@@ -709,6 +1027,7 @@ def _quadratic_region(
         extent=extent,
         coordinate_names=robot.coordinate_names,
         robot_name=robot.name,
+        torque_limit=None if limit is None else np.array(limit),
         _member=member,
         _draw=draw,
     )
@@ -757,9 +1076,11 @@ def region_of_attraction(
     *,
     det_margin: float = DET_MARGIN,
     refine: bool = True,
+    torque_limits: TorqueLimitsLike = "urdf",
 ) -> RegionEstimate:
     """Certified region of attraction of a controller: the largest sub-level set of its
-    Lyapunov function that lies in ``domain`` where the conditions behind it hold.
+    Lyapunov function that lies in ``domain`` where the conditions behind it hold and, with
+    torque limits, on whose sampled states the torque stays within them.
 
     * **PID-PBC** (:class:`~pidpbc_pin.PIDPBC`, exact derivative): the connected component
       around (q*, 0) of :math:`\\{H_d \\le c\\}` (eq. (33) [tilhd]), with c the smallest value of
@@ -780,17 +1101,32 @@ def region_of_attraction(
       form) lowered to the smallest V at seeded states of the ellipsoid where the nonlinear
       closed loop's :math:`\\dot V = 2 \\tilde x^\\top P f(x) \\ge 0` (two rounds of
       ``samples`` states, then SLSQP from the best); inside, V decreases strictly.
+    * **Torque limits** :math:`|\\tau_i| \\le b_i` (``torque_limits``): the level is further
+      lowered to the smallest value of the Lyapunov function over sampled states whose
+      torque exceeds the limit, so that on the samples the torque stays within it in the
+      region. PID-PBC: at each interior sample q_k, along one seeded velocity direction
+      w_k, the torque on :math:`\\dot q = \\alpha w_k` with the integrator on its invariant
+      (eq. (24) [z11]) is exactly quadratic in alpha, so the first alpha where a
+      component reaches its bound is solved in closed form and gives
+      :math:`H_d = V_d(q_k) + \\tfrac12\\alpha^2 w_k^\\top M_d w_k`; the smallest such H_d
+      (then SLSQP over (q, v) from it) caps the level. ``peak_torque`` is the largest
+      :math:`|\\tau_i|` over those rays inside the final level. LQR: the sampled states of
+      the ellipsoid where :math:`|\\tau_i| > b_i` cap the level the same way.
 
     Args:
         ctrl: the controller.
         domain: configuration box, as for :func:`~pidpbc_pin.check_assumptions` (``None``:
-            the robot's default domain; a dict joint -> (lower, upper); or a pair of arrays).
-            It must contain q*.
+            the robot's default domain centred on q*, see
+            :func:`~pidpbc_pin.validation.centred_domain`; a dict joint -> (lower, upper);
+            or a pair of arrays). It must contain q*.
         samples: interior samples (seeded, uniform in the box); a quarter as many more are
             drawn on its faces.
         seed: seed of the samples.
         det_margin: floor of det K(q_u)/det K(q_u*) (PID-PBC only), in (0, 1).
         refine: lower the binding samples' level by local minimisation (recommended).
+        torque_limits: ``"urdf"`` (default: the URDF's ``<limit effort>`` of the actuated
+            joints where declared, none elsewhere), ``None`` (ignore limits), or bounds
+            b > 0, a number or (m,) [N] or [N m] (``inf``: none on that coordinate).
 
     Returns:
         A :class:`RegionEstimate` (``level``, ``contains(q, v)``, ``binding``, ``binding_q``,
@@ -815,15 +1151,10 @@ def region_of_attraction(
             f"region_of_attraction needs a pidpbc_pin controller (PIDPBC or LQR), got "
             f"{type(ctrl).__name__}"
         )
-    box = validation.domain(robot, domain)
     q_star = np.asarray(ctrl.q_star, dtype=float)
-    if np.any(q_star < box[0]) or np.any(q_star > box[1]):
-        raise ConfigurationError(
-            "the domain must contain the equilibrium q* = "
-            + np.array2string(q_star, precision=4, separator=", ")
-            + "; it is "
-            + domain_text(robot.coordinate_names, box)
-        )
+    box = validation.domain(robot, domain, centre=q_star)
+    validation.require_inside(robot, q_star, box, "the equilibrium q*")
+    limit = torque_limit(robot, torque_limits)
     if isinstance(ctrl, PIDPBC):
         if ctrl.derivative != "exact":
             raise ConfigurationError(
@@ -831,9 +1162,9 @@ def region_of_attraction(
                 "the filtered derivative of eq. (17) [appdif] the filter state z2 enters the "
                 "loop and H_d is no longer its Lyapunov function"
             )
-        return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine))
+        return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine), limit)
     if isinstance(ctrl, QuadraticLyapunov):
-        return _quadratic_region(ctrl, box, samples, seed, bool(refine))
+        return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
     raise ConfigurationError(
         f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "
         "it takes a PIDPBC (H_d) or an LQR (x^T P x)"
