@@ -26,8 +26,8 @@ cannot hold: remark R2 of the paper), and no gains at all at a saddle or where V
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -37,7 +37,18 @@ from .. import validation
 from ..errors import ConfigurationError, GainError, PidPbcError
 from ..reports import Result, domain_text, evidence
 from ._types import DomainLike
-from .region import DET_MARGIN, RegionEstimate, _Bank, _boundary_samples
+from .region import (
+    DET_MARGIN,
+    RegionEstimate,
+    TorqueLimitsLike,
+    _Bank,
+    _boundary_samples,
+    _first_crossing,
+    _TorqueBank,
+    _unit_directions,
+    region_of_attraction,
+    torque_limit,
+)
 
 if TYPE_CHECKING:
     from ..assumptions import AssumptionReport
@@ -48,7 +59,14 @@ if TYPE_CHECKING:
 #: A gain as :class:`~pidpbc_pin.Gains` holds it: a number or an (m, m) matrix.
 GainValue = float | np.ndarray
 
-__all__ = ["NominalRun", "TuningResult", "nominal_run", "tune_gains"]
+__all__ = [
+    "DomainSearch",
+    "DomainSide",
+    "NominalRun",
+    "TuningResult",
+    "nominal_run",
+    "tune_gains",
+]
 
 #: Floor of min eig(M_d)/max eig(M_d) on the samples that the tuner asks for (A7).
 TUNE_MD_FLOOR = 1e-6
@@ -56,6 +74,10 @@ TUNE_MD_FLOOR = 1e-6
 TUNE_HESSIAN_FLOOR = 1e-6
 #: Bounds of the log10-magnitudes searched: |k_u|, K_P, K_I, K_D (k_e = |k_a| = 1).
 LOG_BOUNDS = {"ku": (-2.0, 3.0), "KP": (-2.0, 3.0), "KI": (-2.0, 3.0), "KD": (-4.0, 2.0)}
+
+#: Default fraction of the way from q* to the certified region's boundary at which
+#: :func:`nominal_run` starts.
+NOMINAL_STEP = 0.5
 
 _OBJECTIVES = ("decay", "region")
 _MIX_TERMS = ("decay", "region", "torque")
@@ -121,14 +143,21 @@ def nominal_run(
     q0: ArrayLike | None = None,
     t_final: float = 10.0,
     domain: DomainLike = None,
-    step: float = 0.1,
+    step: float = NOMINAL_STEP,
+    *,
+    region: RegionEstimate | None = None,
 ) -> NominalRun:
-    """Peak |tau| of a nominal run of a PID-PBC: from rest at ``q0``, ``t_final`` seconds.
+    """Peak |tau| of a nominal run of a controller: from rest at ``q0``, ``t_final`` seconds.
 
-    The default run starts at :math:`q_0 = q^\\star + \\text{step}\\,(q_{hi} - q_{lo})/2`,
-    clipped to the domain: every coordinate displaced by ``step`` (10 %) of the domain's
-    half-width towards its upper bound, a small step from rest such as a first test on a
-    bench would make. The run is ``pp.simulate`` with its default tolerances and stops.
+    The default run starts inside the certified region, near q*: along the direction
+    :math:`d` from q* to the upper corner of the region's extent at rest
+    (``region.extent``; the domain's half-widths when the region has no extent), at
+    ``step`` (default half) of the way from q* to where that ray leaves the region
+    (:meth:`RegionEstimate.contains`, bisection): a step from rest such as a first test on
+    a bench would make, from a state the certificate covers, so that its peak torque is
+    a meaningful figure (never a tenth of a long rail away). ``region``: the certified
+    region to use (default: :func:`region_of_attraction` of ``ctrl`` on ``domain`` with
+    512 samples). The run is ``pp.simulate`` with tight tolerances.
     """
     from ..robot import Robot
     from ..simulation import simulate
@@ -141,9 +170,12 @@ def nominal_run(
         )
     step = _nominal_step(step)
     t_final = validation.positive("t_final", t_final, unit="[s]")
-    lo, hi = validation.domain(robot, domain)
+    q_star = np.asarray(ctrl.q_star, dtype=float)
+    lo, hi = validation.domain(robot, domain, centre=q_star)
     if q0 is None:
-        q0 = np.clip(ctrl.q_star + step * (hi - lo) / 2.0, lo, hi)
+        if region is None:
+            region = region_of_attraction(ctrl, (lo, hi), samples=512)
+        q0 = _nominal_start(region, q_star, step)
     q0 = robot.check_vector(q0, "q0")
     traj = simulate(ctrl, q0, t_final=t_final, n_out=401, rtol=1e-8, atol=1e-10)
     peak = np.abs(traj.tau).max(axis=0) if len(traj) else np.full(robot.m, np.nan)
@@ -151,6 +183,29 @@ def nominal_run(
     return NominalRun(
         q0.copy(), float(t_final), traj.status, peak, err, robot.name, robot.coordinate_names
     )
+
+
+def _nominal_start(region: RegionEstimate, q_star: np.ndarray, step: float) -> np.ndarray:
+    """q* + step t_b d: d from q* to the upper corner of the region's extent at rest (the
+    domain's half-widths without one), t_b where the ray leaves the region (bisection on
+    ``region.contains`` at rest, 30 steps); q* itself for an empty region."""
+    lo, hi = region.domain
+    if region.empty:
+        return q_star.copy()
+    d = (region.extent[1] - q_star) if region.extent is not None else (hi - lo) / 2.0
+    if not np.any(np.abs(d) > 0):
+        d = (hi - lo) / 2.0
+    t_in, t_out = 0.0, 1.0
+    if region.contains(q_star + d):
+        t_in = 1.0
+    else:
+        for _ in range(30):
+            t = 0.5 * (t_in + t_out)
+            if region.contains(q_star + t * d):
+                t_in = t
+            else:
+                t_out = t
+    return np.clip(q_star + step * t_in * d, lo, hi)
 
 
 def _nominal_step(step: object) -> float:
@@ -186,6 +241,12 @@ class TuningResult(Result):
         sign_pattern: signs of (k_e, k_a, k_u).
         lemma1: whether Lemma 1's sign condition holds; notes: why not, and other remarks.
         evaluations: objective evaluations; wall_time: tuning time [s].
+        domain_search: how the domain was found when none was given (a
+            :class:`DomainSearch`: the box and, per side, why it stops), else ``None``.
+        torque_limit: the bound (m,) of |tau_i| honoured [N]/[N m] (``inf``: none on that
+            coordinate), or ``None``.
+        peak_torque: max |tau_i| (m,) over the certified region's sampled states
+            (``region.peak_torque``) [N]/[N m].
 
     Summaries, ``to_dict`` and ``to_json`` come from :class:`~pidpbc_pin.reports.Result`.
     """
@@ -209,6 +270,9 @@ class TuningResult(Result):
     notes: tuple[str, ...]
     evaluations: int
     wall_time: float
+    domain_search: DomainSearch | None = None
+    torque_limit: np.ndarray | None = None
+    peak_torque: np.ndarray | None = None
 
     def gains_text(self) -> str:
         """The gains in the ``--gains`` syntax of ``pidpbc simulate`` (scalar gains)."""
@@ -241,6 +305,18 @@ class TuningResult(Result):
             f"{domain_text(self.coordinate_names, self.domain)}",
             f"  region       level {self.region.level:.4g} of H_d, bound by "
             f"{self.region.binding}; {self.region.fraction:.1%} of the domain's samples at rest",
+            "  torque       peak |tau| over the region "
+            + (
+                "-"
+                if self.peak_torque is None
+                else np.array2string(self.peak_torque, precision=4, separator=", ")
+            )
+            + (
+                " (no limit)"
+                if self.torque_limit is None
+                else " within the limit "
+                + np.array2string(self.torque_limit, precision=4, separator=", ")
+            ),
             "  nominal run  from rest at q0 = "
             + np.array2string(self.nominal.q0, precision=3, separator=", ")
             + f": {self.nominal.status}, peak |tau| = "
@@ -248,7 +324,23 @@ class TuningResult(Result):
             f"  search       objective {self.objective!r} = {self.value:.4g}; "
             f"{self.evaluations} evaluations in {self.wall_time:.2f} s",
         ]
+        if self.domain_search is not None:
+            lines[4:4] = [
+                "  domain       found by the search (none given): "
+                + domain_text(self.coordinate_names, self.domain)
+            ] + [
+                f"               {d.coordinate} {d.side} {d.bound:.4g} stops at {d.reason}: "
+                f"{d.detail}"
+                for d in self.domain_search.sides
+            ]
         return lines + [f"  note         {x}" for x in self.notes]
+
+    @property
+    def domain_reason(self) -> str:
+        """Why the domain stops where it does (per side), or that it was given."""
+        if self.domain_search is None:
+            return "given by the caller"
+        return self.domain_search.reason()
 
     def _repr_items(self) -> list[str]:
         return [
@@ -275,6 +367,10 @@ class TuningResult(Result):
             "nominal_run": self.nominal,
             "evaluations": self.evaluations,
             "wall_time": self.wall_time,
+            "domain_search": self.domain_search,
+            "domain_reason": self.domain_reason,
+            "torque_limit": self.torque_limit,
+            "peak_torque": self.peak_torque,
         }
 
 
@@ -340,6 +436,10 @@ class _Problem:
     bank_box: tuple[np.ndarray, np.ndarray]  # the domain of the samples
     samples: int
     seed: int
+    Vu_star: float = 0.0  # V_u(q_u*)
+    s_a: np.ndarray | None = None  # grad V_a(q*)
+    limit: np.ndarray | None = None  # torque bound (m,) or None
+    torque: _TorqueBank | None = None  # torque along velocity rays at the bank's samples
 
 
 def _problem(
@@ -353,20 +453,32 @@ def _problem(
     det_margin: float,
     diagonal: bool,
     objective: str,
+    limit: np.ndarray | None = None,
+    probe: bool = False,
 ) -> _Problem:
+    """The search's fixed data on a box. ``probe``: for a feasibility probe of the domain
+    search (A5 and A7 only: no potentials, no boundary, no torque)."""
     lo, hi = box
     n, s = robot.n, robot.s
     # the same samples as PIDPBC.check_gains(samples, box, seed)
     qs = np.random.default_rng(seed).uniform(lo, hi, size=(samples, n))
-    qb, _ = _boundary_samples(np.random.default_rng([seed, 1]), lo, hi, max(4 * n, samples // 4))
     star = _Bank(robot, q_star[None, :])
+    bank = _Bank(robot, qs, potentials=not probe)
+    if probe:
+        boundary, torque = star, None
+    else:
+        nb = max(4 * n, samples // 4)
+        qb, _ = _boundary_samples(np.random.default_rng([seed, 1]), lo, hi, nb)
+        boundary = _Bank(robot, qb)
+        ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
+        torque = None if limit is None else _TorqueBank(robot, bank, ws, cancel)
     return _Problem(
         robot,
         q_star,
         cancel,
         report,
-        _Bank(robot, qs),
-        _Bank(robot, qb),
+        bank,
+        boundary,
         robot.coupling_potential(q_star[:s]),
         robot.potential_hessian(q_star)[:s, :s],
         star.X[0],
@@ -378,6 +490,10 @@ def _problem(
         box,
         samples,
         seed,
+        float(robot.unactuated_potential(q_star[:s])),
+        robot.potential_gradient(q_star)[s:].copy(),
+        limit,
+        torque,
     )
 
 
@@ -449,12 +565,50 @@ def _region_fraction(p: _Problem, g: Gains) -> float:
     return float(np.mean(Vd < Vb.min()))
 
 
+def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
+    """(fraction, kept) of the region under the torque limit, on the bank's samples.
+
+    The level is the smallest V_d on the boundary samples, capped by the smallest H_d at
+    which the torque along a sample's velocity ray reaches the limit (exact on the ray,
+    :class:`~pidpbc_pin.analysis.region._TorqueBank`); fraction: the samples at rest below
+    it; kept: :math:`(c_\\tau - V_d^\\star)/(c_0 - V_d^\\star)`, the share of the level
+    height above V_d(q*) that the limit leaves (1: the limit does not bind)."""
+    assert p.torque is not None and p.limit is not None and p.s_a is not None
+    m, s = p.robot.m, p.robot.s
+    KP, KI, KD = g.matrices(m)
+    Vd = p.bank.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star)
+    c0 = float(p.boundary.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star).min())
+    c, beta, gamma = p.torque.coefficients(
+        g.ke, g.ka, g.ku, KP, KI, KD, p.q_star[s:], p.VN_star, p.s_a
+    )
+    ws = p.torque.ws
+    kin = 0.5 * np.einsum("ki,kij,kj->k", ws, p.bank.desired_inertia(g.ke, g.ka, g.ku, KD), ws)
+    alpha = _first_crossing(c, beta, gamma, p.limit)
+    H = np.where(np.isfinite(alpha) & (kin > 0), Vd + kin * alpha**2, np.inf)
+    ct = min(c0, float(H.min()))
+    Vd_star = g.ke * g.ku * p.Vu_star
+    kept = (ct - Vd_star) / (c0 - Vd_star) if c0 > Vd_star else 0.0
+    return float(np.mean(Vd < ct)), float(min(max(kept, 0.0), 1.0))
+
+
+class _Feasible(Exception):
+    """Raised by a feasibility probe's objective at the first candidate meeting A5 and A7."""
+
+    def __init__(self, x: np.ndarray) -> None:
+        super().__init__("feasible")
+        self.x = x
+
+
 class _Objective:
     """The function the optimiser minimises: -objective for feasible candidates, a value
-    above :data:`_INFEASIBLE` growing with the violation of the constraints for the rest."""
+    above :data:`_INFEASIBLE` growing with the violation of the constraints for the rest.
 
-    def __init__(self, p: _Problem, ka: float, sku: float) -> None:
-        self.p, self.ka, self.sku = p, ka, sku
+    ``mode``: ``"objective"`` (the problem's objective), ``"limited"`` (the decay rate times
+    the torque-limited region's share, :func:`_limited_region`) or ``"feasibility"`` (a
+    domain probe: stops at the first feasible candidate by raising :class:`_Feasible`)."""
+
+    def __init__(self, p: _Problem, ka: float, sku: float, mode: str = "objective") -> None:
+        self.p, self.ka, self.sku, self.mode = p, ka, sku, mode
         self.evaluations = 0
         self.least: tuple[float, Gains, _Margins] | None = None  # least-violating
         self._cache: dict[bytes, float] = {}
@@ -487,25 +641,40 @@ class _Objective:
             if self.least is None or viol < self.least[0]:
                 self.least = (viol, g, marg)
             return _INFEASIBLE + viol
+        if self.mode == "feasibility":
+            raise _Feasible(x.copy())
         try:
             ctrl = PIDPBC(p.robot, g, p.q_star, p.cancel, _report=p.report)
             rate, _ = decay_rate(ctrl)
         except (PidPbcError, np.linalg.LinAlgError):
             return 2.0 * _INFEASIBLE
+        if self.mode == "limited":
+            fraction, kept = _limited_region(p, g)
+            return -(rate * (fraction + kept / p.samples))
         if p.objective == "region":
             return -(_region_fraction(p, g) + 1e-3 * rate / (1.0 + abs(rate)))
         return -rate
 
 
-def _search(
-    obj: _Objective, dims: int, seed: int, maxiter: int, popsize: int
-) -> tuple[np.ndarray, float]:
-    """Seeded differential evolution on the log-magnitudes, then Nelder-Mead from its best."""
-    from scipy.optimize import differential_evolution, minimize
-
+def _bounds(dims: int) -> list[tuple[float, float]]:
     k = (dims - 1) // 3
     names = ["ku"] + ["KP"] * k + ["KI"] * k + ["KD"] * k
-    bounds = [LOG_BOUNDS[k] for k in names]
+    return [LOG_BOUNDS[k] for k in names]
+
+
+def _search(
+    obj: _Objective,
+    dims: int,
+    seed: int,
+    maxiter: int,
+    popsize: int,
+    x0: np.ndarray | None = None,
+) -> tuple[np.ndarray, float]:
+    """Seeded differential evolution on the log-magnitudes (``x0``, when given, replaces
+    the first member of the initial population), then Nelder-Mead from its best."""
+    from scipy.optimize import differential_evolution, minimize
+
+    bounds = _bounds(dims)
     res = differential_evolution(
         obj,
         bounds,
@@ -516,6 +685,7 @@ def _search(
         polish=False,
         init="latinhypercube",
         updating="immediate",
+        x0=x0,
     )
     x, f = np.asarray(res.x), float(res.fun)
     if f < _INFEASIBLE:
@@ -644,6 +814,336 @@ def _rounded(p: _Problem, g: Gains) -> Gains:
     return g
 
 
+# ---------------------------------------------------------------------------- domain search
+#: Smallest singular value of m_aa^-1 m_au(q_u), relative to its value at q*, below which
+#: the domain search's gain-independent pre-bound stops a half-width (upright pendulums).
+RANK_FLOOR = 0.02
+#: Points per half-width at which the pre-bound looks at the coupling.
+RANK_GRID = 128
+#: Bisection steps on the common scale of the unactuated half-widths (resolution 2^-6).
+BISECT_STEPS = 6
+#: Bisection steps when one side alone is grown afterwards.
+GROW_STEPS = 3
+#: Share of the largest feasible half-width that the gains are tuned on, on a side that
+#: A5 or A7 stops (a side that stops at a limit keeps it): at the feasibility edge every
+#: feasible gain is pinned by it (the bundled cart-pole: decay 0.22 1/s, the certified
+#: region 0.8 % of the box, +-0.013 rad of pole), on half of it the decay is 2.3 1/s and
+#: the region reaches +-0.46 rad (42 % of the box).
+DOMAIN_MARGIN = 0.5
+#: Differential evolution's budget in a feasibility probe (generations, population factor).
+PROBE_MAXITER = 8
+PROBE_POPSIZE = 6
+
+
+@dataclass(frozen=True)
+class DomainSide:
+    """Where one side of the found domain stops, and why.
+
+    Attributes:
+        coordinate: the unactuated coordinate.
+        side: ``"lower"`` or ``"upper"``.
+        bound: the domain's bound there [rad]/[m] (the gains are tuned on it).
+        feasible_bound: the largest bound on which the probes found gains meeting A5 and
+            A7 (``bound`` is :data:`DOMAIN_MARGIN` of the way to it from q* on a side that
+            A5 or A7 stops).
+        reason: ``"limit"`` (the joint's limit, or the default span around q* of a joint
+            without one), ``"coupling"`` (the gain-independent pre-bound: m_au(q_u) falls
+            towards rank loss, where A7 cannot hold at a maximum of V_u), ``"A5"`` or
+            ``"A7"`` (a probe just beyond found no gains meeting it).
+        detail: the reason in words, with the numbers.
+        q: the configuration where the condition fails for the least violating gains
+            (``None`` for a limit).
+    """
+
+    coordinate: str
+    side: str
+    bound: float
+    reason: str
+    detail: str
+    q: np.ndarray | None = None
+    feasible_bound: float = float("nan")
+
+
+@dataclass(frozen=True, repr=False)
+class DomainSearch(Result):
+    """How :func:`tune_gains` found its domain when none was given.
+
+    Attributes:
+        domain: the box the gains are tuned on (lower, upper), (n,) each.
+        feasible: the largest box found on which gains meeting A5 and A7 exist.
+        start: the box the search started from (:func:`~pidpbc_pin.validation.
+            centred_domain`, with the coupling pre-bound on the unactuated coordinates).
+        sides: a :class:`DomainSide` per side of each unactuated coordinate.
+        probes: feasibility probes run; wall_time: their time [s].
+        coordinate_names, robot_name: the robot.
+    """
+
+    domain: tuple[np.ndarray, np.ndarray]
+    feasible: tuple[np.ndarray, np.ndarray]
+    start: tuple[np.ndarray, np.ndarray]
+    sides: tuple[DomainSide, ...]
+    probes: int
+    wall_time: float
+    coordinate_names: tuple[str, ...] = ()
+    robot_name: str = ""
+
+    def reason(self) -> str:
+        """One line per side: where it stops and why."""
+        return "; ".join(f"{d.coordinate} {d.side} {d.bound:.4g}: {d.reason}" for d in self.sides)
+
+    def _title(self) -> str:
+        return f"Domain found for {self.robot_name!r}"
+
+    def _lines(self) -> list[str]:
+        lines = [f"  {domain_text(self.coordinate_names, self.domain)}"]
+        lines += [f"  {d.coordinate} {d.side} bound {d.bound:.4g}: {d.detail}" for d in self.sides]
+        lines.append(f"  {self.probes} feasibility probes in {self.wall_time:.2f} s")
+        return lines
+
+    def _repr_items(self) -> list[str]:
+        return [repr(self.robot_name), f"probes={self.probes}"]
+
+    def _content(self) -> dict[str, object]:
+        return {
+            "domain": {"lower": self.domain[0], "upper": self.domain[1]},
+            "feasible": {"lower": self.feasible[0], "upper": self.feasible[1]},
+            "start": {"lower": self.start[0], "upper": self.start[1]},
+            "sides": [
+                {
+                    "coordinate": d.coordinate,
+                    "side": d.side,
+                    "bound": d.bound,
+                    "reason": d.reason,
+                    "detail": d.detail,
+                    "q": d.q,
+                    "feasible_bound": d.feasible_bound,
+                }
+                for d in self.sides
+            ],
+            "probes": self.probes,
+            "wall_time": self.wall_time,
+        }
+
+
+def _coupling_cap(robot: Robot, q_star: np.ndarray, i: int, sign: float, width: float) -> float:
+    """The distance from q*_i (towards ``sign``) at which the smallest singular value of
+    m_aa^-1 m_au(q_u) first falls under :data:`RANK_FLOOR` of its value at q*, on
+    :data:`RANK_GRID` points of the half-width (``width`` if it never does)."""
+
+    def sv(q: np.ndarray) -> float:
+        X = robot.coupling_matrix(q)
+        return float(np.linalg.svd(X, compute_uv=False).min())
+
+    ref = sv(q_star)
+    if not ref > 0.0:
+        return width
+    for t in np.linspace(0.0, width, RANK_GRID + 1)[1:]:
+        q = q_star.copy()
+        q[i] += sign * t
+        if sv(q) < RANK_FLOOR * ref:
+            return float(t)
+    return width
+
+
+class _DomainSearch:
+    """The documented search of :func:`tune_gains` for the largest feasible box."""
+
+    def __init__(
+        self,
+        robot: Robot,
+        q_star: np.ndarray,
+        make: Callable[[tuple[np.ndarray, np.ndarray]], _Problem],
+        patterns: list[tuple[float, float]],
+        dims: int,
+        seed: int,
+        upright: bool,
+    ) -> None:
+        self.robot, self.q_star, self.make = robot, q_star, make
+        self.patterns, self.dims, self.seed = patterns, dims, seed
+        self.probes = 0
+        self.hint: tuple[tuple[float, float], np.ndarray] | None = None
+        s = robot.s
+        lo0, hi0 = validation.domain(robot, None, centre=q_star)
+        self.lo0, self.hi0 = lo0, hi0
+        limited = np.isfinite(robot.position_limits()[0])
+        # per unactuated coordinate and side (0 lower, 1 upper): the capped half-width
+        self.cap = np.zeros((s, 2))
+        self.cap_reason: list[list[tuple[str, str]]] = []
+        for i in range(s):
+            row = []
+            for j, sign in ((0, -1.0), (1, 1.0)):
+                width = float(q_star[i] - lo0[i]) if j == 0 else float(hi0[i] - q_star[i])
+                if limited[i]:
+                    why = "the joint's URDF limit"
+                else:
+                    span = "pi" if robot.joint_kinds[i] != "prismatic" else f"{width:g} m"
+                    why = f"the default span q* +- {span} (no usable joint limit)"
+                cap = _coupling_cap(robot, q_star, i, sign, width) if upright else width
+                if cap < width:
+                    q = q_star.copy()
+                    q[i] += sign * cap
+                    why = (
+                        f"m_aa^-1 m_au(q_u) falls under {RANK_FLOOR:g} of its value at q* at "
+                        f"{robot.coordinate_names[i]} = {q[i]:.4g}: near its rank loss A7 "
+                        "cannot hold for any gains at a maximum of V_u (M_d's block "
+                        "ke ku m_uu < 0 on the null space of m_au)"
+                    )
+                    row.append(("coupling", why))
+                else:
+                    row.append(("limit", why))
+                self.cap[i, j] = cap
+            self.cap_reason.append(row)
+
+    def box(self, ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        s = self.robot.s
+        lo, hi = self.lo0.copy(), self.hi0.copy()
+        lo[:s] = self.q_star[:s] - ext[:, 0] * self.cap[:, 0]
+        hi[:s] = self.q_star[:s] + ext[:, 1] * self.cap[:, 1]
+        return lo, hi
+
+    def probe(self, ext: np.ndarray) -> tuple[bool, list[_Objective]]:
+        """Whether gains meeting A5 and A7 on the samples of box(ext) were found by a small
+        differential evolution (stopped at the first feasible candidate; the last feasible
+        gains are tried first)."""
+        from scipy.optimize import differential_evolution
+
+        self.probes += 1
+        p = self.make(self.box(ext))
+        order = list(self.patterns)
+        if self.hint is not None and self.hint[0] in order:
+            order.remove(self.hint[0])
+            order.insert(0, self.hint[0])
+        objs = []
+        for pattern in order:
+            obj = _Objective(p, pattern[0], pattern[1], mode="feasibility")
+            objs.append(obj)
+            try:
+                if self.hint is not None and self.hint[0] == pattern:
+                    obj(self.hint[1])
+                differential_evolution(
+                    obj,
+                    _bounds(self.dims),
+                    seed=self.seed,
+                    maxiter=PROBE_MAXITER,
+                    popsize=PROBE_POPSIZE,
+                    tol=0.0,
+                    polish=False,
+                    init="latinhypercube",
+                    updating="immediate",
+                )
+            except _Feasible as found:
+                self.hint = (pattern, found.x)
+                return True, objs
+        return False, objs
+
+    def _why(self, objs: list[_Objective], det_margin: float) -> tuple[str, str, np.ndarray | None]:
+        least = min(
+            (o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None
+        )
+        if least is None:
+            return "A5", "no gains could be evaluated just beyond", None
+        _, g, marg = least
+        name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
+        at = "" if q is None else " at q = " + np.array2string(q, precision=4, separator=", ")
+        if name in ("A5", "distinct"):
+            text = (
+                f"just beyond, no gains were found keeping det K(q_u)/det K(q_u*) >= "
+                f"{det_margin:g} (A5): the least violating reach {val + det_margin:.3g}{at}"
+            )
+            return "A5", text, q
+        text = (
+            "just beyond, no gains were found keeping M_d(q_u) > 0 (A7): the least violating "
+            f"reach min eig/max eig {val + TUNE_MD_FLOOR:.3g}{at}"
+            if name == "A7"
+            else "just beyond, no gains were found with an isolated minimum of V_d at q* (A7)"
+        )
+        return "A7", text, q
+
+    def run(self, det_margin: float) -> tuple[np.ndarray, DomainSearch, list[_Objective]]:
+        """(ext, DomainSearch, the objectives of the last failed probe) for the largest
+        feasible box found; GainError when even the smallest box tried fails."""
+        t0 = time.perf_counter()
+        s = self.robot.s
+        ones = np.ones((s, 2))
+        why: dict[tuple[int, int], tuple[str, str, np.ndarray | None]] = {}
+        ok, objs = self.probe(ones)
+        if ok:
+            ext = ones
+        else:
+            good, bad, bad_objs = 0.0, 1.0, objs
+            for _ in range(BISECT_STEPS):
+                t = 0.5 * (good + bad)
+                ok, objs = self.probe(t * ones)
+                if ok:
+                    good = t
+                else:
+                    bad, bad_objs = t, objs
+            if good == 0.0:
+                raise _infeasible(bad_objs, self.box(bad * ones), self.robot, det_margin)
+            ext = good * ones
+            common = self._why(bad_objs, det_margin)
+            # grow each side alone: first to the common scale that failed, then bisect on
+            for i in range(s):
+                for j in range(2):
+                    trial = ext.copy()
+                    trial[i, j] = bad
+                    ok, objs = self.probe(trial)
+                    if not ok:
+                        why[i, j] = self._why(objs, det_margin)
+                        continue
+                    lo_ok, hi_bad, hi_objs = bad, 1.0, None
+                    trial[i, j] = 1.0
+                    ok, objs = self.probe(trial)
+                    if ok:
+                        ext = trial
+                        continue
+                    hi_objs = objs
+                    for _ in range(GROW_STEPS):
+                        trial[i, j] = 0.5 * (lo_ok + hi_bad)
+                        ok, objs = self.probe(trial)
+                        if ok:
+                            lo_ok = trial[i, j]
+                        else:
+                            hi_bad, hi_objs = trial[i, j], objs
+                    trial[i, j] = lo_ok
+                    ext = trial.copy()
+                    why[i, j] = self._why(hi_objs, det_margin) if hi_objs else common
+        flo, fhi = self.box(ext)
+        use = np.where(ext >= 1.0, ext, DOMAIN_MARGIN * ext)
+        lo, hi = self.box(use)
+        sides = []
+        for i in range(s):
+            for j, side in enumerate(("lower", "upper")):
+                bound = float(lo[i] if j == 0 else hi[i])
+                edge = float(flo[i] if j == 0 else fhi[i])
+                if ext[i, j] >= 1.0:
+                    reason, detail = self.cap_reason[i][j]
+                    q = None
+                else:
+                    reason, detail, q = why[i, j]
+                    detail = (
+                        f"{DOMAIN_MARGIN:g} of the way to {edge:.4g}, the largest bound with "
+                        f"feasible gains; {detail}"
+                    )
+                sides.append(
+                    DomainSide(self.robot.coordinate_names[i], side, bound, reason, detail, q, edge)
+                )
+        for b in (lo, hi, flo, fhi):
+            b.setflags(write=False)
+        start = self.box(ones)
+        search = DomainSearch(
+            domain=(lo, hi),
+            feasible=(flo, fhi),
+            start=start,
+            sides=tuple(sides),
+            probes=self.probes,
+            wall_time=time.perf_counter() - t0,
+            coordinate_names=self.robot.coordinate_names,
+            robot_name=self.robot.name,
+        )
+        return ext, search, []
+
+
 # ---------------------------------------------------------------------------- entry point
 def _weights(objective: object) -> dict[str, float] | None:
     """The weights of a mixed objective (a mapping), or None for "decay" / "region"."""
@@ -707,6 +1207,7 @@ def tune_gains(
     popsize: int = 8,
     region_samples: int = 1024,
     mix_evaluations: int = MIX_EVALUATIONS,
+    torque_limits: TorqueLimitsLike = "urdf",
 ) -> TuningResult:
     """Gains of the PID-PBC that satisfy A5, A7 (and Lemma 1 where possible) on a domain,
     maximising the decay rate of the linearised closed loop or the certified region.
@@ -790,45 +1291,136 @@ def tune_gains(
     report.raise_if_not_in_class()
     probe = PIDPBC(robot, Gains(ke=1.0, ka=1.0, ku=2.0), q_star, cancel_potential, _report=report)
     q_eq = probe.q_star
-    box = validation.domain(robot, domain)
-    if np.any(q_eq < box[0]) or np.any(q_eq > box[1]):
-        raise ConfigurationError(
-            "the domain must contain q* = "
-            + np.array2string(q_eq, precision=4, separator=", ")
-            + "; it is "
-            + domain_text(robot.coordinate_names, box)
+    limit = torque_limit(robot, torque_limits)
+    sigma = _sign_of_keku(robot, q_eq)
+    patterns, holds1, notes = _patterns(sigma, lemma1)
+    diag = bool(diagonal) and robot.m > 1
+    dims = 1 + 3 * (robot.m if diag else 1)
+    label = "decay" if weights else str(objective)
+
+    def make(box: tuple[np.ndarray, np.ndarray], probe: bool = False) -> _Problem:
+        return _problem(
+            robot,
+            q_eq,
+            bool(cancel_potential),
+            report,
+            box,
+            samples,
+            seed,
+            float(det_margin),
+            diag,
+            label,
+            limit,
+            probe,
         )
-    patterns, holds1, notes = _patterns(_sign_of_keku(robot, q_eq), lemma1)
-    p = _problem(
-        robot,
-        q_eq,
-        bool(cancel_potential),
-        report,
-        box,
-        samples,
-        seed,
-        float(det_margin),
-        bool(diagonal) and robot.m > 1,
-        "decay" if weights else str(objective),
-    )
-    dims = 1 + 3 * (robot.m if p.diagonal else 1)
+
+    search: DomainSearch | None = None
+    hint: tuple[tuple[float, float], np.ndarray] | None = None
+    if domain is None:
+        finder = _DomainSearch(
+            robot, q_eq, lambda b: make(b, True), patterns, dims, seed, sigma < 0
+        )
+        _, search, _ = finder.run(float(det_margin))
+        box, hint = search.domain, finder.hint
+    else:
+        box = validation.domain(robot, domain, centre=q_eq)
+        validation.require_inside(robot, q_eq, box)
+    p = make(box)
     best: tuple[float, _Objective, np.ndarray] | None = None
     objs = []
     for ka, sku in patterns:
         obj = _Objective(p, ka, sku)
         objs.append(obj)
-        x, f = _search(obj, dims, seed, int(maxiter), int(popsize))
+        x0 = hint[1] if hint is not None and hint[0] == (ka, sku) else None
+        x, f = _search(obj, dims, seed, int(maxiter), int(popsize), x0)
         if f < _INFEASIBLE and (best is None or f < best[0]):
             best = (f, obj, x)
     if best is None:
         raise _infeasible(objs, box, robot, float(det_margin))
+    if limit is not None and not weights:
+        best, limited = _limited_search(p, best, patterns, dims, seed, maxiter, popsize)
+        if limited:
+            label = f"{label} x torque-limited region"
+            notes.append(
+                "the torque limit binds: the search maximised the decay rate times the "
+                "share of the domain's samples, at rest, in the torque-limited region"
+            )
     gains, mixed = best[1].gains(best[2]), None
     if weights:
         mix = _Mix(best[1], weights, int(mix_evaluations))
         gains = mix.run(best[2])
         mixed = (_mix_label(weights), mix)
     evaluations = sum(o.evaluations for o in objs) + (mixed[1].evaluations if mixed else 0)
-    return _result(p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations, t0)
+    p = _replace_objective(p, label)
+    return _result(
+        p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations, t0, search
+    )
+
+
+def _replace_objective(p: _Problem, label: str) -> _Problem:
+    return replace(p, objective=label)
+
+
+def _limited_search(
+    p: _Problem,
+    best: tuple[float, _Objective, np.ndarray],
+    patterns: list[tuple[float, float]],
+    dims: int,
+    seed: int,
+    maxiter: int,
+    popsize: int,
+) -> tuple[tuple[float, _Objective, np.ndarray], bool]:
+    """With a torque limit: if it binds at the decay optimum, a second search maximising
+    the decay rate times the torque-limited region's share (started from that optimum);
+    GainError when no gains leave any sample of the domain in the torque-limited region."""
+    assert p.limit is not None
+    g0 = best[1].gains(best[2])
+    fraction, kept = _limited_region(p, g0)
+    if kept >= 1.0:
+        return best, False
+    out: tuple[float, _Objective, np.ndarray] | None = None
+    for ka, sku in patterns:
+        obj = _Objective(p, ka, sku, mode="limited")
+        x0 = best[2] if (ka, sku) == (best[1].ka, best[1].sku) else None
+        x, f = _search(obj, dims, seed, maxiter, popsize, x0)
+        if f < _INFEASIBLE and (out is None or f < out[0]):
+            out = (f, obj, x)
+    if out is None:  # pragma: no cover - x0 is feasible
+        return best, False
+    g = out[1].gains(out[2])
+    fraction, _ = _limited_region(p, g)
+    if fraction <= 0.0:
+        raise _torque_infeasible(p, g)
+    return out, True
+
+
+def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
+    """The GainError for a torque limit that no gains keep anywhere useful: the limit and
+    the torque the best gains need at rest at the domain's sample nearest q*."""
+    from ..controller import PIDPBC
+
+    robot = p.robot
+    lo, hi = p.bank_box
+    scale = np.where(hi > lo, (hi - lo) / 2.0, 1.0)
+    qs = p.bank.qs
+    k = int(np.argmin(np.abs((qs - p.q_star) / scale).max(axis=1)))
+    ctrl = PIDPBC(robot, g, p.q_star, p.cancel, _report=p.report)
+    tau = np.abs(ctrl.static_torque(qs[k], np.zeros(robot.n)))
+    assert p.limit is not None
+    return GainError(
+        "no gains keep the torque within the limit |tau| <= "
+        + np.array2string(p.limit, precision=4, separator=", ")
+        + " [N]/[N m] anywhere useful on the domain "
+        + domain_text(robot.coordinate_names, p.bank_box)
+        + ": the best gains found ("
+        + _gains_repr(g)
+        + ") need |tau| = "
+        + np.array2string(tau, precision=4, separator=", ")
+        + " at rest already at the sample nearest q* (q = "
+        + np.array2string(qs[k], precision=4, separator=", ")
+        + "), and no sample of the domain lies in the torque-limited region; raise the "
+        "limit, or narrow the domain around q*"
+    )
 
 
 def _result(
@@ -840,18 +1432,24 @@ def _result(
     region_samples: int,
     evaluations: int,
     t0: float,
+    search: DomainSearch | None = None,
 ) -> TuningResult:
     """The TuningResult for the final gains: controller, poles, GainReport, region, run."""
     from ..controller import PIDPBC
-    from .region import region_of_attraction
 
     robot, box = p.robot, p.bank_box
     ctrl = PIDPBC(robot, gains, p.q_star, p.cancel, _report=p.report)
     rate, poles = decay_rate(ctrl)
+    limits = None if p.limit is None else np.array(p.limit)
     region = region_of_attraction(
-        ctrl, box, samples=region_samples, seed=p.seed, det_margin=p.det_margin
+        ctrl,
+        box,
+        samples=region_samples,
+        seed=p.seed,
+        det_margin=p.det_margin,
+        torque_limits=limits,
     )
-    nominal = nominal_run(ctrl, domain=box)
+    nominal = nominal_run(ctrl, domain=box, region=region)
     if mixed is not None:
         label, mix = mixed
         value = mix.value(rate, _region_fraction(p, gains), float(nominal.peak_torque.max()))
@@ -877,6 +1475,9 @@ def _result(
         notes=tuple(notes),
         evaluations=evaluations,
         wall_time=time.perf_counter() - t0,
+        domain_search=search,
+        torque_limit=limits,
+        peak_torque=np.asarray(region.peak_torque, dtype=float),
     )
 
 
@@ -900,6 +1501,7 @@ class _Mix:
         self.obj, self.w, self.budget = obj, dict(weights), budget
         self.evaluations = 0
         self.ref: tuple[float, float] | None = None
+        self.q0: np.ndarray | None = None  # the nominal run's start, from x0's region
 
     def value(self, rate: float, fraction: float, peak: float) -> float:
         assert self.ref is not None
@@ -921,7 +1523,7 @@ class _Mix:
                 return None
             ctrl = PIDPBC(p.robot, g, p.q_star, p.cancel, _report=p.report)
             rate, _ = decay_rate(ctrl)
-            run = nominal_run(ctrl, domain=p.bank_box)
+            run = nominal_run(ctrl, self.q0, domain=p.bank_box)
         except (PidPbcError, np.linalg.LinAlgError):
             return None
         if run.status != "success" or not rate > 0.0:
@@ -931,6 +1533,15 @@ class _Mix:
     def run(self, x0: np.ndarray) -> Gains:
         from scipy.optimize import minimize
 
+        from ..controller import PIDPBC
+
+        p = self.obj.p
+        try:
+            ctrl0 = PIDPBC(p.robot, self.obj.gains(x0), p.q_star, p.cancel, _report=p.report)
+            region = region_of_attraction(ctrl0, p.bank_box, samples=512, seed=p.seed)
+            self.q0 = _nominal_start(region, p.q_star, NOMINAL_STEP)
+        except PidPbcError:
+            self.q0 = p.q_star.copy()
         start = self._terms(x0)
         if start is None:  # the decay optimum's own nominal run failed: keep it
             self.ref = (1.0, 1.0)
