@@ -350,6 +350,16 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         return EXIT_OK
     print(res)
     print()
+    lo, hi = res.domain
+    box = ",".join(
+        f"{c}={a!r}:{b!r}" for c, a, b in zip(robot.coordinate_names, lo, hi, strict=True)
+    )
+    if res.domain_search is not None:
+        print(f"domain used (found, none given): {box}")
+        for d in res.domain_search.sides:
+            print(f"  {d.coordinate} {d.side} {d.bound:.6g} stops at {d.reason}: {d.detail}")
+    else:
+        print(f"domain used (given): {box}")
     print(f"--gains {res.gains_text()}")
     return EXIT_OK
 
@@ -537,7 +547,9 @@ def _add_tune(sub: Any) -> None:
         "--domain",
         nargs="+",
         metavar="J=LO:HI",
-        help="box where A5 and A7 must hold, per joint (default: joint limits)",
+        help="box where A5 and A7 must hold, per joint (default: found, the largest box "
+        "around q* within the joint limits where gains exist, halved on the sides A5 or A7 "
+        "stop)",
     )
     t.add_argument(
         "--objective",

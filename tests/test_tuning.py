@@ -156,15 +156,18 @@ def test_saddle_potential_cannot_meet_A7():
 
 
 def test_infeasible_domain_names_the_condition():
-    """On the whole circle the upright cart-pole's coupling vanishes at +-90 deg, where
-    K(q_u) or M_d must change sign: the error says which condition and where."""
+    """On the whole circle (given: a given domain keeps its meaning) the upright cart-pole's
+    coupling vanishes at +-90 deg, where K(q_u) or M_d must change sign: the error says
+    which condition and where."""
     robot = pp.load_model("cart_pole")
     with pytest.raises(
         pp.GainError,
         match=r"no gains meet A5 and A7.*(A5|A7).*at q = .*"
         r"narrow the domain",
     ):
-        pp.tune_gains(robot, np.zeros(2), samples=64, maxiter=4, popsize=6)
+        pp.tune_gains(
+            robot, np.zeros(2), domain={"pole": (-np.pi, np.pi)}, samples=64, maxiter=4, popsize=6
+        )
 
 
 def test_lemma1_required_on_an_upright_pendulum_is_refused(incline):
@@ -200,15 +203,20 @@ def test_bad_arguments_are_named(incline, kwargs, match):
 
 # ---------------------------------------------------------------------------- outputs
 def test_nominal_run_is_the_stated_run(sec62):
-    """The peak torque against an independent simulate from the stated initial state:
-    q* + 10 % of the domain's half-width, from rest, 10 s."""
+    """The peak torque against an independent simulate from the stated initial state: half
+    way from q* to the certified region's boundary towards the upper corner of its extent,
+    from rest, 10 s; the start lies in the region, its double (up to the bisection) on
+    its boundary."""
     ctrl = sec62.controller
-    lo, hi = sec62.domain
-    q0 = ctrl.q_star + 0.1 * (hi - lo) / 2
-    np.testing.assert_array_equal(sec62.nominal.q0, q0)
+    q0 = sec62.nominal.q0
+    d = sec62.region.extent[1] - ctrl.q_star
+    t = (q0 - ctrl.q_star) / d
+    assert np.allclose(t, t[0], rtol=1e-9) and 0.0 < t[0] <= 0.5
+    assert sec62.region.contains(q0)
+    assert not sec62.region.contains(ctrl.q_star + 2.0 * (t[0] + 1e-6) * d)
     tr = pp.simulate(ctrl, q0, t_final=10.0, n_out=401, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(sec62.nominal.peak_torque, np.abs(tr.tau).max(axis=0), rtol=1e-12)
-    again = pp.nominal_run(ctrl, domain=SEC62_DOMAIN)
+    again = pp.nominal_run(ctrl, domain=SEC62_DOMAIN, region=sec62.region)
     np.testing.assert_array_equal(again.peak_torque, sec62.nominal.peak_torque)
 
 
@@ -269,7 +277,21 @@ def test_cli_tune_then_simulate(tmp_path, capsys):
 
 def test_cli_tune_errors(capsys):
     assert (
-        cli.main(["tune", "cart_pole", "--q-star", "0", "0", "--samples", "32", "--maxiter", "2"])
+        cli.main(
+            [
+                "tune",
+                "cart_pole",
+                "--q-star",
+                "0",
+                "0",
+                "--domain",
+                "pole=-3.1416:3.1416",
+                "--samples",
+                "32",
+                "--maxiter",
+                "2",
+            ]
+        )
         == 1
     )
     assert "no gains" in capsys.readouterr().err
