@@ -1242,11 +1242,49 @@ def tune_gains(
     Nelder-Mead from the best. Deterministic for a given seed. The gains are rounded to 4
     (else 6) significant digits when the rounded gains still meet the constraints.
 
+    **Domain search** (``domain=None``): the largest box around q* on which gains meeting
+    A5 and A7 exist, per side of each unactuated coordinate, within the joint limits (the
+    default box centred on q*: :func:`~pidpbc_pin.validation.centred_domain`; the actuated
+    coordinates keep it: M, K and M_d do not depend on them). At a maximum of V_u (an
+    upright pendulum) a gain-independent pre-bound first stops each half-width where the
+    smallest singular value of :math:`m_{aa}^{-1} m_{au}(q_u)` along the axis falls under
+    :data:`RANK_FLOOR` of its value at q*: where m_au loses rank, M_d's block
+    :math:`k_e k_u m_{uu} < 0` on its null space and A7 fails for any gains. Then
+    feasibility probes, each a small differential evolution (:data:`PROBE_MAXITER`
+    generations of :data:`PROBE_POPSIZE` x dims) on the A5/A7 margins alone over the same
+    seeded samples, stopped at the first feasible gains and started from the last feasible
+    ones: the whole box, else :data:`BISECT_STEPS` bisections of a common scale of the
+    half-widths, then each side grown alone (one probe at the failed scale, then
+    :data:`GROW_STEPS` bisections). The gains are tuned on :data:`DOMAIN_MARGIN` of the
+    largest feasible half-width on each side that A5 or A7 stops (at the feasibility edge
+    every feasible gain is pinned by it: decay and region collapse), the full width on a
+    side that stops at a limit. ``result.domain`` is that box, ``result.domain_search``
+    says per side where it stops and why (limit, coupling pre-bound, A5 or A7 with the
+    configuration where the least violating gains fail). A given domain keeps its meaning.
+
+    **Torque limits** (``torque_limits``, default ``"urdf"``: the URDF's ``<limit
+    effort>`` of the actuated joints where declared): the certified region is the largest
+    sub-level set of H_d on whose sampled states :math:`|\\tau_i| \\le b_i`
+    (:func:`region_of_attraction`, ``torque_limits``), and ``result.peak_torque`` the
+    largest torque over it. When the limit binds at the decay optimum (it lowers the
+    region's level on the search's samples), a second search from that optimum maximises
+    the decay rate times the share of the samples, at rest, in the torque-limited region
+    (its level from the exact torque along one seeded velocity ray per sample); a
+    GainError says so, with the limit and the torque the best gains need, when no sample
+    of the domain lies in it. ``None`` ignores limits.
+
+    **Cost** (measured on the bundled models, 2 cores shared with other work, warm
+    caches): a default one-call tune takes 3-20 s: the domain search 0-7 s (1 probe when
+    the whole box is feasible, 13 for the cart-pole, 19 for the spherical pendulum, each
+    0.1-0.5 s), the gain search 2-10 s (about 1200 evaluations), the certified region and
+    nominal run about 1 s; a binding torque limit adds a second gain search.
+
     Args:
         robot: a :class:`~pidpbc_pin.Robot` in the class.
         q_star: the equilibrium (n,), assignable (eq. (25) [nabvu1]).
         domain: configuration box where the conditions must hold (as for
-            :func:`~pidpbc_pin.check_assumptions`; ``None``: the robot's default domain).
+            :func:`~pidpbc_pin.check_assumptions`, the joints not named taking the default
+            box centred on q*); ``None``: found by the domain search (above).
         objective: ``"decay"``, ``"region"`` or a mapping of weights (above).
         cancel_potential: the variant of Prop. 3 (True) or Prop. 4 (False, needs A8).
         samples, seed: of the gain conditions.
@@ -1256,17 +1294,21 @@ def tune_gains(
         maxiter, popsize: differential evolution's budget.
         region_samples: samples of the certified region computed for the result.
         mix_evaluations: budget of the second stage of a mixed objective.
+        torque_limits: ``"urdf"``, ``None`` or bounds b > 0 (a number or (m,), ``inf``:
+            none on that coordinate) [N] or [N m] (above).
 
     Returns:
-        A :class:`TuningResult`: gains, controller, decay rate, GainReport, certified region,
-        nominal-run peak torque, summary.
+        A :class:`TuningResult`: gains, controller, decay rate, GainReport, domain (and how
+        it was found), certified region, peak torque over it, nominal-run peak torque,
+        summary.
 
     Raises:
         NotInClassError: the robot is outside the class (or A8 fails without cancellation).
         EquilibriumError: q* is not assignable.
         GainError: no gains can meet the conditions; the message names the condition and
             why (V_u flat or a saddle at q_u*; K(q_u) singular or M_d indefinite somewhere in
-            the domain for every gain tried: narrow the domain).
+            the given domain, or in the smallest box the search tried, for every gain tried;
+            a torque limit no gains keep anywhere on the domain).
         ConfigurationError: bad arguments.
     """
     from ..assumptions import check_assumptions
