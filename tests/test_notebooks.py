@@ -200,12 +200,16 @@ def test_your_urdf_notebook_results(executed):
     nb, _ = executed("03_your_urdf")
     s = _summary(nb)
     assert s["in_class"] and s["final_error"] < 1e-4
-    # check -> tune -> certify -> simulate with no hand-picked number: the tuner refused the
-    # whole circle (upright pendulum), the halved domains led to gains, the run started in
-    # the certificate and lasted fifteen time constants of the linearised loop
-    assert s["tune_attempts"] > 1 and s["decay_rate"] > 0.0
+    # check -> tune -> certify -> simulate with no hand-picked number: one tune_gains call
+    # found the domain (the upright pendulum's sides stop at A5 or A7 short of +-90 deg,
+    # where the coupling vanishes), the torque stayed within the URDF's 100 N over the
+    # region, the run started in the certificate and lasted fifteen time constants of the
+    # linearised loop
+    assert s["decay_rate"] > 0.0
+    assert set(s["domain_reasons"]) <= {"A5", "A7"} and len(s["domain_reasons"]) == 2
     lo, hi = s["domain"]
-    assert 0.0 < hi[0] < np.pi and lo[0] == -hi[0]
+    assert -np.pi / 2 < lo[0] < 0.0 < hi[0] < np.pi / 2
+    assert s["torque_limit"] == [100.0] and 0.0 < s["peak_torque"][0] <= 100.0
     assert s["q0_certified"] and 0.0 < s["region_fraction"] < 1.0
     assert s["t_final"] == pytest.approx(15.0 / s["decay_rate"], rel=1e-12)
     gains = dict(kv.split("=") for kv in s["gains"].split(","))

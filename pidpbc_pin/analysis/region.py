@@ -852,7 +852,7 @@ def _pidpbc_region(
                 + ")"
             )
     lev.level = level = max(level, Vd_star)
-    below = ok & (lev.samples_Vd <= level)
+    below = ok & (lev.samples_Vd < level)  # the open set: its boundary may reach the limit
     alpha_max = np.sqrt(np.maximum(level - lev.samples_Vd, 0.0) / np.where(ok, kinetic, 1.0))
     peak = (
         _ray_peak(c[below], beta[below], gamma[below], alpha_max[below]).max(axis=0)
