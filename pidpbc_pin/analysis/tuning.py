@@ -170,6 +170,11 @@ def nominal_run(
         )
     step = _nominal_step(step)
     t_final = validation.positive("t_final", t_final, unit="[s]")
+    if region is not None and not isinstance(region, RegionEstimate):
+        raise ConfigurationError(
+            "region must be a RegionEstimate (pp.region_of_attraction) or None, got "
+            f"{type(region).__name__} {region!r:.40}"
+        )
     q_star = np.asarray(ctrl.q_star, dtype=float)
     lo, hi = validation.domain(robot, domain, centre=q_star)
     if q0 is None:
