@@ -657,7 +657,10 @@ class _Objective:
             fraction, kept = _limited_region(p, g)
             return -(rate * (fraction + kept / p.samples))
         if p.objective == "region":
-            return -(_region_fraction(p, g) + 1e-3 * rate / (1.0 + abs(rate)))
+            fraction = _limited_region(p, g)[0] if p.torque is not None else None
+            if fraction is None:
+                fraction = _region_fraction(p, g)
+            return -(fraction + 1e-3 * rate / (1.0 + abs(rate)))
         return -rate
 
 
@@ -1230,10 +1233,10 @@ def tune_gains(
 
     **Objective**: ``"decay"``: :math:`-\\max \\mathrm{Re}\\,\\lambda` over ``ctrl.poles()``
     [1/s]; ``"region"``: the fraction of the samples, at rest, below the smallest V_d on the
-    domain's boundary (the certified region's share of the domain; ties broken by the decay
-    rate); a mapping of weights such as ``{"decay": 1, "torque": 0.5}`` over ``"decay"``,
-    ``"region"`` and ``"torque"``: after the decay search, ``mix_evaluations`` Nelder-Mead
-    evaluations from its optimum maximise
+    domain's boundary, capped by the torque limit when one is set (the certified region's
+    share of the domain; ties broken by the decay rate); a mapping of weights such as
+    ``{"decay": 1, "torque": 0.5}`` over ``"decay"``, ``"region"`` and ``"torque"``: after
+    the decay search, ``mix_evaluations`` Nelder-Mead evaluations from its optimum maximise
     :math:`w_d\\,\\text{decay}/\\text{decay}_0 + w_r\\,\\text{fraction}
     - w_t \\max|\\tau|/\\max|\\tau|_0`, the peak torque from :func:`nominal_run` (one run per
     candidate), both normalised by their values at the decay optimum.
@@ -1384,7 +1387,7 @@ def tune_gains(
             best = (f, obj, x)
     if best is None:
         raise _infeasible(objs, box, robot, float(det_margin))
-    if limit is not None and not weights:
+    if limit is not None and label == "decay" and not weights:
         best, limited = _limited_search(p, best, patterns, dims, seed, maxiter, popsize)
         if limited:
             label = f"{label} x torque-limited region"
