@@ -657,8 +657,9 @@ class _Objective:
             fraction, kept = _limited_region(p, g)
             return -(rate * (fraction + kept / p.samples))
         if p.objective == "region":
-            fraction = _limited_region(p, g)[0] if p.torque is not None else None
-            if fraction is None:
+            if p.torque is not None:
+                fraction = _limited_region(p, g)[0]
+            else:
                 fraction = _region_fraction(p, g)
             return -(fraction + 1e-3 * rate / (1.0 + abs(rate)))
         return -rate
