@@ -846,6 +846,18 @@ class Robot:
         q = self.check_vector(q)
         return self._mass_matrix(self.configuration_unchecked(q))
 
+    def mass_matrices(self, qs: ArrayLike) -> FloatArray:
+        """M(q) at every row of ``qs`` (N, n) -> (N, n, n): one ``pin.crba`` a row, the
+        mirror of the upper triangle and the reordering done once for the whole stack (the
+        sample banks of the gain and region checks)."""
+        qs = validation.vector("qs", qs, self.n, ndim=2)
+        model, data = self.model, self.data
+        U = np.empty((len(qs), self.n, self.n))
+        for k, q in enumerate(qs):
+            U[k] = pin.crba(model, data, self.configuration_unchecked(q))
+        M = symmetrize_upper(U)
+        return M if self._identity_order else M[:, self._idx][:, :, self._idx]
+
     def _mass_matrix(self, qp: FloatArray) -> FloatArray:
         return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
 

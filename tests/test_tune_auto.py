@@ -249,3 +249,28 @@ def test_cli_tune_without_domain_prints_it_and_why(capsys):
     assert "domain used (found, none given): pendulum=" in out
     assert "pendulum lower" in out and "stops at A" in out
     assert any(x.startswith("--gains ") for x in out.splitlines())
+
+
+# ---------------------------------------------------------------------------- fast paths
+@pytest.mark.parametrize("name", ["overhead_crane", "inertia_wheel_pendulum"])
+def test_mass_matrices_stack_is_mass_matrix_per_row(name):
+    """Robot.mass_matrices (one crba a row, mirrored and reordered once) against
+    Robot.mass_matrix row by row: a permuted coordinate order, continuous joints."""
+    robot = pp.load_model(name)
+    lo, hi = robot.default_domain()
+    qs = np.random.default_rng(2).uniform(lo, hi, size=(9, robot.n))
+    stack = robot.mass_matrices(qs)
+    for q, M in zip(qs, stack, strict=True):
+        np.testing.assert_allclose(M, robot.mass_matrix(q), rtol=1e-14, atol=1e-15)
+
+
+def test_members_at_rest_is_member(paper):
+    """The vectorised membership at rest of the region's samples against the one-at-a-time
+    segment test of RegionEstimate.contains."""
+    roa = pp.region_of_attraction(paper, {"pendulum": (-0.3, 0.9)}, samples=256)
+    lev = roa._member.__self__
+    qs = np.random.default_rng(4).uniform([-0.3, -1.0], [0.9, 1.0], size=(120, 2))
+    fast = lev.members_at_rest(qs)
+    slow = np.array([roa.contains(q) for q in qs])
+    assert fast.any() and not fast.all()
+    np.testing.assert_array_equal(fast, slow)

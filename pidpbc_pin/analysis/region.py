@@ -118,13 +118,12 @@ class _Bank:
         N = len(qs)
         self.qs = qs
         self.s, self.m = s, m
-        Ms = np.empty((N, robot.n, robot.n))
+        Ms = robot.mass_matrices(qs) if N else np.empty((0, robot.n, robot.n))
         # V_u and V_N (a quadrature each) only when asked: A5 and A7 need M alone
         self.Vu = np.zeros(N)
         self.VN = np.zeros((N, m))
-        for k, q in enumerate(qs):
-            Ms[k] = robot.mass_matrix(q)
-            if potentials:
+        if potentials:
+            for k, q in enumerate(qs):
                 self.Vu[k] = robot.unactuated_potential(q[:s]) if s else 0.0
                 self.VN[k] = robot.coupling_potential(q[:s])
         self.M = Ms
@@ -584,6 +583,42 @@ class _PidpbcLevel:
         points, Vd_seg = _segment_potential(self.ctrl, q, SEGMENT_POINTS)
         return bool(np.all(Vd_seg <= self.level) and all(self.good(p) for p in points))
 
+    def members_at_rest(self, qs: np.ndarray) -> np.ndarray:
+        """:meth:`member` at rest for many configurations at once, (N,) bools: the same
+        segment test (V_d by the same 4-point Gauss-Legendre pieces of V_N, A5 and A7 at the
+        same points), with the mass matrices of all points in one :class:`_Bank`."""
+        ctrl = self.ctrl
+        robot, g = ctrl.robot, ctrl.gains
+        s, n, k = robot.s, robot.n, SEGMENT_POINTS
+        N = len(qs)
+        if N == 0:
+            return np.zeros(0, dtype=bool)
+        q_star = np.asarray(ctrl.q_star, dtype=float)
+        dq = qs - q_star  # (N, n)
+        nodes, weights = np.polynomial.legendre.leggauss(4)
+        j = np.arange(1, k)
+        a, b = (j - 1) / k, j / k  # the pieces, (k - 1,)
+        t = a[:, None] + (b - a)[:, None] * (nodes[None, :] + 1.0) / 2.0  # (k - 1, 4)
+        pts = q_star + t.reshape(1, -1, 1) * dq[:, None, :]  # (N, 4 (k - 1), n)
+        nodes_bank = _Bank(robot, pts.reshape(-1, n), potentials=False)
+        X = nodes_bank.X.reshape(N, (k - 1) * 4, robot.m, s)
+        f = np.einsum("cpms,cs->cpm", X, dq[:, :s]).reshape(N, k - 1, 4, robot.m)
+        steps = np.einsum("cjnm,n->cjm", f, weights) * ((b - a) / 2.0)[None, :, None]
+        VN = ctrl.coupling_potential_star + np.cumsum(steps, axis=1)  # (N, k - 1, m)
+        seg = q_star + b.reshape(1, -1, 1) * dq[:, None, :]  # (N, k - 1, n)
+        flat = seg.reshape(-1, n)
+        Vu = np.array([robot.unactuated_potential(q[:s]) for q in flat]).reshape(N, k - 1)
+        w = g.ka * (seg[:, :, s:] - q_star[s:]) + (g.ka - g.ku) * (
+            VN - ctrl.coupling_potential_star
+        )
+        Vd = g.ke * g.ku * Vu + 0.5 * np.einsum("cji,ik,cjk->cj", w, ctrl.KI, w)
+        seg_bank = _Bank(robot, flat, potentials=False)
+        det_r = seg_bank.gain_det(g.ke, g.ka, g.ku, ctrl.KD).reshape(N, k - 1) / self.det_star
+        md_r = seg_bank.inertia_ratio(g.ke, g.ka, g.ku, ctrl.KD).reshape(N, k - 1)
+        ok_seg = (Vd <= self.level) & (det_r > self.det_margin) & (md_r > MD_TOLERANCE)
+        own = np.array([self.good(q) and ctrl.lyapunov(q, 0 * q) <= self.level for q in qs])
+        return own & ok_seg.all(axis=1)
+
     def draw(
         self, g: np.random.Generator, box: tuple[np.ndarray, np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -860,8 +895,8 @@ def _pidpbc_region(
         else np.abs(ctrl.static_torque(ctrl.q_star, np.zeros(n)))
     )
     good = lev.samples_ok & (lev.samples_Vd <= level)
-    inside = [] if level <= Vd_star else [q for q in qs[good] if lev.member(q, 0 * q)]
-    extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if inside else None
+    inside = qs[good][lev.members_at_rest(qs[good])] if level > Vd_star else qs[:0]
+    extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if len(inside) else None
     return RegionEstimate(
         controller=repr(ctrl),
         lyapunov="H_d (eq. (33) [tilhd])",
