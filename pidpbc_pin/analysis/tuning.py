@@ -5,7 +5,10 @@ that A5 (det K(q_u) != 0, eq. (15) [bark0]), A7 (M_d(q_u) > 0, eq. (32) [mdph], 
 isolated
 minimum at q*, eq. (34) [vdph]) and, where it can hold together with A7, the sign condition of
 Lemma 1 (eq. (18) [sigcon]) hold on seeded samples of a domain, and maximises the decay rate of the
-closed loop linearised at q* (or the certified region of attraction).
+closed loop linearised at q* (or the certified region of attraction). Without a domain it
+first finds one: the largest box around q* on which such gains exist (:class:`DomainSearch`
+says where each side stops and why); with torque limits (the URDF's efforts by default) the
+certified region and, when they bind, the search honour them.
 
 **Two symmetries fix two gains.** The law :math:`k_e u = -(K_P y_d + K_I z_1 + K_D \\dot y_d)`
 with :math:`y_d = k_a y_a + k_u y_u` is unchanged when (k_e, K_P, K_I, K_D) are multiplied by
