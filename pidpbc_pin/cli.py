@@ -351,15 +351,16 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     print(res)
     print()
     lo, hi = res.domain
-    box = ",".join(
-        f"{c}={a!r}:{b!r}" for c, a, b in zip(robot.coordinate_names, lo, hi, strict=True)
+    box = " ".join(
+        f"{c}={float(a)!r}:{float(b)!r}"
+        for c, a, b in zip(robot.coordinate_names, lo, hi, strict=True)
     )
     if res.domain_search is not None:
-        print(f"domain used (found, none given): {box}")
+        print(f"domain used (found, none given): --domain {box}")
         for d in res.domain_search.sides:
             print(f"  {d.coordinate} {d.side} {d.bound:.6g} stops at {d.reason}: {d.detail}")
     else:
-        print(f"domain used (given): {box}")
+        print(f"domain used (given): --domain {box}")
     print(f"--gains {res.gains_text()}")
     return EXIT_OK
 

@@ -246,9 +246,13 @@ def test_cli_tune_without_domain_prints_it_and_why(capsys):
     )
     out = capsys.readouterr().out
     assert code == 0, out
-    assert "domain used (found, none given): pendulum=" in out
+    assert "domain used (found, none given): --domain pendulum=" in out
     assert "pendulum lower" in out and "stops at A" in out
     assert any(x.startswith("--gains ") for x in out.splitlines())
+    # the printed domain, passed back, is the same domain
+    line = next(x for x in out.splitlines() if x.startswith("domain used"))
+    items = line.split("--domain ", 1)[1].split()
+    assert cli._parse_domain(items)["pendulum"][0] < 0.0 < cli._parse_domain(items)["pendulum"][1]
 
 
 # ---------------------------------------------------------------------------- fast paths
@@ -274,3 +278,12 @@ def test_members_at_rest_is_member(paper):
     slow = np.array([roa.contains(q) for q in qs])
     assert fast.any() and not fast.all()
     np.testing.assert_array_equal(fast, slow)
+
+
+def test_the_one_call_is_deterministic(incline):
+    a = pp.tune_gains(incline, np.zeros(2), samples=64, maxiter=4)
+    b = pp.tune_gains(incline, np.zeros(2), samples=64, maxiter=4)
+    np.testing.assert_array_equal(a.domain[0], b.domain[0])
+    np.testing.assert_array_equal(a.domain[1], b.domain[1])
+    assert a.gains == b.gains and a.domain_search.probes == b.domain_search.probes
+    assert a.domain_reason == b.domain_reason
