@@ -853,6 +853,11 @@ class PIDPBC:
           positive real parts, which the Sec. 6.2 gains (K < 0 < k_e) violate at every
           bandwidth. A5 is reported but not required.
 
+        ``domain``: as for :func:`~pidpbc_pin.check_assumptions`; ``None`` (and the joints a
+        dict does not name) take the default box centred on q*
+        (:func:`~pidpbc_pin.validation.centred_domain`: [q*_i - pi, q*_i + pi] for a joint
+        without limits, so that a q* just past pi lies inside).
+
         Returns a :class:`GainReport` (the same form as the checker's report).
 
         Raises:
