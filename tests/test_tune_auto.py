@@ -287,3 +287,17 @@ def test_the_one_call_is_deterministic(incline):
     np.testing.assert_array_equal(a.domain[1], b.domain[1])
     assert a.gains == b.gains and a.domain_search.probes == b.domain_search.probes
     assert a.domain_reason == b.domain_reason
+
+
+def test_lqr_region_honours_a_torque_limit(lqr):
+    box = {"pendulum": (-0.3, 0.9)}
+    free = pp.region_of_attraction(lqr, box, samples=256, torque_limits=None)
+    q, v = free.binding_state[:2], free.binding_state[2:]
+    tight = 0.5 * float(np.abs(lqr.torque(q, v)).max())
+    held = pp.region_of_attraction(lqr, box, samples=256, torque_limits=tight)
+    assert held.binding == "torque" and held.level < free.level
+    e = held.binding_state - np.concatenate([lqr.q_star, np.zeros(2)])
+    assert float(np.abs(lqr.torque(held.binding_state[:2], held.binding_state[2:])).max()) > tight
+    assert lqr.lyapunov(held.binding_state[:2], held.binding_state[2:]) == pytest.approx(
+        held.level, rel=1e-9
+    ), e
