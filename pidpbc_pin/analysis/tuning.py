@@ -599,24 +599,18 @@ def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
     return float(np.mean(Vd < ct)), float(min(max(kept, 0.0), 1.0))
 
 
-class _Feasible(Exception):
-    """Raised by a feasibility probe's objective at the first candidate meeting A5 and A7."""
-
-    def __init__(self, x: np.ndarray) -> None:
-        super().__init__("feasible")
-        self.x = x
-
-
 class _Objective:
     """The function the optimiser minimises: -objective for feasible candidates, a value
     above :data:`_INFEASIBLE` growing with the violation of the constraints for the rest.
 
     ``mode``: ``"objective"`` (the problem's objective), ``"limited"`` (the decay rate times
     the torque-limited region's share, :func:`_limited_region`) or ``"feasibility"`` (a
-    domain probe: stops at the first feasible candidate by raising :class:`_Feasible`)."""
+    domain probe: the first feasible candidate is kept in ``found`` and scores below every
+    other, and the optimiser is stopped at the end of that generation)."""
 
     def __init__(self, p: _Problem, ka: float, sku: float, mode: str = "objective") -> None:
         self.p, self.ka, self.sku, self.mode = p, ka, sku, mode
+        self.found: np.ndarray | None = None
         self.evaluations = 0
         self.least: tuple[float, Gains, _Margins] | None = None  # least-violating
         self._cache: dict[bytes, float] = {}
@@ -650,7 +644,9 @@ class _Objective:
                 self.least = (viol, g, marg)
             return _INFEASIBLE + viol
         if self.mode == "feasibility":
-            raise _Feasible(x.copy())
+            if self.found is None:
+                self.found = x.copy()
+            return -1.0
         try:
             ctrl = PIDPBC(p.robot, g, p.q_star, p.cancel, _report=p.report)
             rate, _ = decay_rate(ctrl)
@@ -957,6 +953,17 @@ def _coupling_cap(robot: Robot, q_star: np.ndarray, i: int, sign: float, width: 
     return width
 
 
+def _stopper(obj: _Objective) -> Callable[[object], None]:
+    """A callback of differential evolution that stops it once ``obj`` found a feasible
+    candidate (scipy's form ``callback(intermediate_result)``, halted by StopIteration)."""
+
+    def stop(intermediate_result: object) -> None:
+        if obj.found is not None:
+            raise StopIteration
+
+    return stop
+
+
 class _DomainSearch:
     """The documented search of :func:`tune_gains` for the largest feasible box."""
 
@@ -1029,9 +1036,9 @@ class _DomainSearch:
         for pattern in order:
             obj = _Objective(p, pattern[0], pattern[1], mode="feasibility")
             objs.append(obj)
-            try:
-                if self.hint is not None and self.hint[0] == pattern:
-                    obj(self.hint[1])
+            if self.hint is not None and self.hint[0] == pattern:
+                obj(self.hint[1])
+            if obj.found is None:
                 differential_evolution(
                     obj,
                     _bounds(self.dims),
@@ -1042,9 +1049,10 @@ class _DomainSearch:
                     polish=False,
                     init="latinhypercube",
                     updating="immediate",
+                    callback=_stopper(obj),
                 )
-            except _Feasible as found:
-                self.hint = (pattern, found.x)
+            if obj.found is not None:
+                self.hint = (pattern, obj.found)
                 return True, objs
         return False, objs
 
