@@ -301,3 +301,13 @@ def test_lqr_region_honours_a_torque_limit(lqr):
     assert lqr.lyapunov(held.binding_state[:2], held.binding_state[2:]) == pytest.approx(
         held.level, rel=1e-9
     ), e
+
+
+def test_nominal_run_computes_its_region_when_none_is_given(lqr):
+    """Any controller with a certified region: the LQR's run starts in its ellipsoid."""
+    run = pp.nominal_run(lqr, domain={"pendulum": (-0.3, 0.9)}, t_final=20.0)
+    region = pp.region_of_attraction(lqr, {"pendulum": (-0.3, 0.9)}, samples=512)
+    assert region.contains(run.q0) and np.any(run.q0 != lqr.q_star)
+    assert run.status == "success" and run.final_error < 1e-3
+    with pytest.raises(pp.ConfigurationError, match="region must be a RegionEstimate"):
+        pp.nominal_run(lqr, region="big")
