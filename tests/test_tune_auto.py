@@ -4,6 +4,8 @@ run starts inside the certified region; domains default to a box centred on q*."
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -311,3 +313,34 @@ def test_nominal_run_computes_its_region_when_none_is_given(lqr):
     assert run.status == "success" and run.final_error < 1e-3
     with pytest.raises(pp.ConfigurationError, match="region must be a RegionEstimate"):
         pp.nominal_run(lqr, region="big")
+
+
+# ---------------------------------------------------------------------------- public-style files
+URDF_DIR = Path(__file__).parent / "data" / "urdf"
+
+
+@pytest.mark.parametrize(
+    ("name", "actuated"),
+    [
+        ("solidworks_reaction_wheel", "wheel_joint"),
+        pytest.param("drake_cart_pole", "x", marks=pytest.mark.slow),
+    ],
+)
+def test_one_call_on_a_public_style_file(name, actuated):
+    """Upright at pi off by CAD rounding: the nearest q* to pi, then one call; the reaction
+    wheel's 1 N m is honoured (runs with torque_limits='urdf'), the Drake cart-pole (no
+    effort limit) converges."""
+    robot = pp.Robot.from_urdf(URDF_DIR / f"{name}.urdf", actuated=[actuated])
+    guess = np.zeros(robot.n)
+    guess[0] = np.pi
+    probe = pp.PIDPBC(robot, pp.Gains(ke=1.0, ka=1.0, ku=2.0), "nearest", q_star_guess=guess)
+    q_star = probe.q_star
+    res = pp.tune_gains(robot, q_star)
+    lo, hi = res.domain
+    assert lo[0] <= q_star[0] <= hi[0], (lo, hi, q_star)
+    effort = robot.effort_limits[robot.s :]
+    limit = effort if np.all(np.isfinite(effort) & (effort > 0)) else None
+    if limit is not None:
+        np.testing.assert_array_equal(res.torque_limit, limit)
+        assert np.all(res.peak_torque <= limit)
+    _converges(res, limit=limit)
