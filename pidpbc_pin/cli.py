@@ -437,6 +437,17 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         return EXIT_OK
     print(res)
     print()
+    lo, hi = res.domain
+    box = " ".join(
+        f"{c}={float(a)!r}:{float(b)!r}"
+        for c, a, b in zip(robot.coordinate_names, lo, hi, strict=True)
+    )
+    if res.domain_search is not None:
+        print(f"domain used (found, none given): --domain {box}")
+        for d in res.domain_search.sides:
+            print(f"  {d.coordinate} {d.side} {d.bound:.6g} stops at {d.reason}: {d.detail}")
+    else:
+        print(f"domain used (given): --domain {box}")
     print(f"--gains {res.gains_text()}")
     return EXIT_OK
 
@@ -665,7 +676,9 @@ def _add_tune(sub: Any) -> None:
         "--domain",
         nargs="+",
         metavar="J=LO:HI",
-        help="box where A5 and A7 must hold, per joint (default: joint limits)",
+        help="box where A5 and A7 must hold, per joint (default: found, the largest box "
+        "around q* within the joint limits where gains exist, halved on the sides A5 or A7 "
+        "stop)",
     )
     t.add_argument(
         "--objective",
