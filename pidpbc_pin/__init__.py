@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 from ._lazy import lazy_getattr
 from .errors import (  # every exception and warning class (errors.__all__)
     ActuationError,
+    BatchError,
+    BatchInterrupted,
     ConfigurationError,
     ControlUnavailable,
     EquilibriumError,
@@ -118,6 +120,8 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "AssumptionReport",
     "AssumptionResult",
     "BasinMap",
+    "BatchError",
+    "BatchInterrupted",
     "BatchResult",
     "Comparison",
     "ConfigurationError",

@@ -18,7 +18,14 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
   and a task's rows travel as columns (a float64 buffer, the statuses and messages);
 - an error in one run (a configuration where the control law is singular, a bad per-run
   option) becomes that row's status ``"error"`` and message; arguments that are wrong for
-  every run raise before any run starts.
+  every run raise before any run starts;
+- rows kept as they come back: when the batch itself fails (a worker process dies, the Dask
+  cluster fails) the finished rows travel with the :class:`~pidpbc_pin.errors.BatchError`
+  (``exc.partial``, the others marked ``"missing"``), or come back as the result with
+  ``on_error="keep"``; Ctrl-C raises :class:`~pidpbc_pin.errors.BatchInterrupted` with them,
+  and SIGTERM stops the local workers before the process exits. A controller shipped to a
+  Dask cluster is a task of its own, made again by the scheduler if the workers holding it
+  are lost.
 """
 
 from __future__ import annotations
@@ -27,17 +34,20 @@ import inspect
 import math
 import os
 import pickle
+import signal
 import sys
 import threading
 import time
 import uuid
+import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDict, cast, overload
 
 import numpy as np
 
-from .errors import ConfigurationError, PidPbcError, SimulationError
+from .errors import BatchError, BatchInterrupted, ConfigurationError, PidPbcError
 from .reports import Result, Table
 from .robot import Robot
 from .simulation import STATUSES, Trajectory, simulate
@@ -49,11 +59,24 @@ if TYPE_CHECKING:
 
     from .simulation import Controller
 
-__all__ = ["BATCH_STATUSES", "BatchResult", "RunSummary", "simulate_many"]
+__all__ = [
+    "BATCH_STATUSES",
+    "BatchError",
+    "BatchInterrupted",
+    "BatchResult",
+    "RunSummary",
+    "simulate_many",
+]
 
-#: Possible values of a run's status: those of :data:`pidpbc_pin.simulation.STATUSES`, and
-#: ``"error"`` for a run that raised before or while running (its message says why).
-BATCH_STATUSES = (*STATUSES, "error")
+#: Possible values of a run's status: those of :data:`pidpbc_pin.simulation.STATUSES`,
+#: ``"error"`` for a run that raised before or while running (its message says why), and
+#: ``"missing"`` for a run whose result never came back because the batch stopped (a worker
+#: died, Ctrl-C; its message says why; only in a partial result, see ``BatchResult.missing``).
+BATCH_STATUSES = (*STATUSES, "error", "missing")
+#: The status of a row without a result (the batch stopped before it came back).
+MISSING = "missing"
+#: What ``simulate_many(..., on_error=)`` accepts.
+ON_ERROR = ("raise", "keep")
 
 #: Keyword arguments of :func:`~pidpbc_pin.simulate`, passed on as given (each value is
 #: whatever its keyword accepts; simulate() validates them).
@@ -168,6 +191,11 @@ class BatchResult(Result):
 
     ``to_dict`` (every column, without the trajectories), ``to_json`` and the summaries come
     from :class:`~pidpbc_pin.reports.Result`.
+
+    A partial result (``BatchError.partial``, or ``simulate_many(..., on_error="keep")``
+    after a failure) has a row for every run too: the runs whose result never came back
+    have status ``"missing"`` (the reason in their message), NaN values and ``nfev`` 0;
+    :attr:`missing` lists them and the summary says how many.
     """
 
     status: tuple[str, ...]
@@ -290,9 +318,21 @@ class BatchResult(Result):
         return {s: self.status.count(s) for s in BATCH_STATUSES if s in self.status}
 
     @property
+    def missing(self) -> np.ndarray:
+        """Indices (k,) of the runs without a result (status ``"missing"``): the batch
+        stopped before they came back. Empty for a complete batch."""
+        return np.array([i for i, s in enumerate(self.status) if s == MISSING], dtype=np.int64)
+
+    @property
+    def complete(self) -> bool:
+        """True when every run came back (no ``"missing"`` row)."""
+        return MISSING not in self.status
+
+    @property
     def runs_per_second(self) -> float:
-        """Runs over the wall-clock time of the whole batch [1/s]."""
-        return len(self) / self.elapsed if self.elapsed > 0 else float("nan")
+        """Runs that came back over the wall-clock time of the whole batch [1/s]."""
+        done = len(self) - self.status.count(MISSING)
+        return done / self.elapsed if self.elapsed > 0 else float("nan")
 
     # ------------------------------------------------------------------ export
     def to_pandas(self) -> pd.DataFrame:
@@ -344,8 +384,10 @@ class BatchResult(Result):
             ),
             ("elapsed", f"{self.elapsed:.3g} s ({self.runs_per_second:.3g} runs/s)"),
         ]
-        if len(self):
-            wall, cpu = np.median(self.wall_time) * 1e3, np.median(self.cpu_time) * 1e3
+        done = np.array([s != MISSING for s in self.status], dtype=bool)
+        if np.any(done):
+            wall = np.median(self.wall_time[done]) * 1e3
+            cpu = np.median(self.cpu_time[done]) * 1e3
             rows.append(("cost per run (median)", f"wall {wall:.3g} ms, CPU {cpu:.3g} ms"))
         if np.any(ok):
             e, ts = self.error_norm[ok], self.settling_time[ok]
@@ -364,10 +406,16 @@ class BatchResult(Result):
         return rows
 
     def _failures(self, failures: int) -> list[str]:
-        bad = np.flatnonzero(~self.success)
+        lost = self.missing
+        bad = np.setdiff1d(np.flatnonzero(~self.success), lost)
         lines = [f"  run {i} ({self.status[i]}): {self.message[i]}" for i in bad[:failures]]
         if bad.size > failures:
             lines.append(f"  ... and {bad.size - failures} more runs that did not succeed")
+        if lost.size:
+            lines.append(
+                f"  MISSING: {lost.size} of {len(self)} runs have no result (runs "
+                f"{_ranges(lost)}): {self.message[lost[0]]}"
+            )
         return lines
 
     def _title(self) -> str:
@@ -420,6 +468,18 @@ class BatchResult(Result):
         successful runs, the messages of the first ``failures`` runs that did not succeed,
         and the rows of the first runs."""
         return self._render(self._lines(failures))
+
+
+def _ranges(indices: np.ndarray, shown: int = 4) -> str:
+    """``"3-7, 12, 20-24, ..."``: sorted indices as ranges, the first ``shown`` of them."""
+    spans: list[list[int]] = []
+    for i in map(int, indices):
+        if spans and i == spans[-1][1] + 1:
+            spans[-1][1] = i
+        else:
+            spans.append([i, i])
+    text = [f"{a}" if a == b else f"{a}-{b}" for a, b in spans[:shown]]
+    return ", ".join(text) + (", ..." if len(spans) > shown else "")
 
 
 # ---------------------------------------------------------------------------- the workers
@@ -479,6 +539,12 @@ def _pack(rows: Sequence[_Row], n: int, m: int, keep: bool) -> _Rows:
 _Chunk: TypeAlias = "list[tuple[int, np.ndarray, np.ndarray, Keywords]]"
 
 
+def _no_result(index: int, status: str, message: str, n: int, m: int) -> _Row:
+    """The row of a run without a trajectory (``"error"``, ``"missing"``): NaN values."""
+    nan_n, nan_m = np.full(n, np.nan), np.full(m, np.nan)
+    return _Row(index, status, message, nan_n, np.nan, np.nan, nan_m, np.nan, 0)
+
+
 def _summarise(index: int, traj: Trajectory, settling: Settling) -> _Row:
     err = np.asarray(traj.final_error(), dtype=float)
     tau = np.abs(np.asarray(traj.tau, dtype=float))
@@ -519,17 +585,7 @@ def _run_chunk(
             traj = simulate(ctrl, q0, v0=v0, **{**common, **extra})
             row = _summarise(index, traj, settling)
         except Exception as exc:  # one bad run must not stop the batch: it is its row's status
-            row = _Row(
-                index,
-                "error",
-                f"{type(exc).__name__}: {exc}",
-                np.full(n, np.nan),
-                np.nan,
-                np.nan,
-                np.full(m, np.nan),
-                np.nan,
-                0,
-            )
+            row = _no_result(index, "error", f"{type(exc).__name__}: {exc}", n, m)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         if traj is not None and keep:
             if traj.controller is ctrl:  # the caller has it: no copy of the robot travels back
@@ -725,6 +781,12 @@ def _plan(
         lists["options"] = _per_run_list(options, "options")
     sizes = {"q0s": q.shape[0], "v0s": v.shape[0], **{k: len(x) for k, x in lists.items()}}
     N = _batch_size(sizes)
+    if N == 0:
+        empty = ", ".join(f"{k} has 0" for k, v in sizes.items() if v == 0)
+        raise ConfigurationError(
+            f"a batch needs at least one run; {empty} entries (give q0s as (N, {n}) with "
+            "N >= 1, or one configuration for a single run)"
+        )
     given = {_PER_RUN[a] for a, val in per_run.items() if val is not None}
     extras = _extras(lists, N, given, accepted)
     for extra in extras:
@@ -890,68 +952,92 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> _Bar | None:
     return tqdm(total=total, unit="run", desc="simulate_many", leave=True)
 
 
-def _collect(results: Iterable[_Rows], bar: _Bar | None) -> list[_Rows]:
-    """The tasks' results as they come (any order), counted on the progress bar."""
-    out: list[_Rows] = []
-    try:
-        for rows in results:
-            out.append(rows)
-            if bar is not None:
-                bar.update(len(rows.run))
-    finally:
+def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _Bar | None) -> None:
+    """Append the tasks' results to ``out`` as they come (any order), counted on the progress
+    bar: whatever stops the batch, ``out`` holds every task that came back before."""
+    for rows in results:
+        out.append(rows)
         if bar is not None:
-            bar.close()
-    return out
+            bar.update(len(rows.run))
 
 
 def _run_serial(
-    ctrl: Controller, plan: _Plan, chunks: list[_Chunk], keep: bool, bar: _Bar | None
-) -> list[_Rows]:
-    return _collect((_run_chunk(ctrl, plan.common, c, keep, plan.settling) for c in chunks), bar)
-
-
-def _run_joblib(
     ctrl: Controller,
     plan: _Plan,
     chunks: list[_Chunk],
     keep: bool,
+    out: list[_Rows],
+    bar: _Bar | None,
+) -> None:
+    # one run a call, so that Ctrl-C keeps every run finished before it (a row costs its
+    # packing, about 10 us, beside a run's milliseconds)
+    runs = (_run_chunk(ctrl, plan.common, [job], keep, plan.settling) for c in chunks for job in c)
+    _collect(runs, out, bar)
+
+
+def _run_joblib(
+    shipped: _Shipped,
+    plan: _Plan,
+    chunks: list[_Chunk],
+    keep: bool,
+    out: list[_Rows],
     bar: _Bar | None,
     workers: int,
-) -> list[_Rows]:
+) -> None:
     from joblib import Parallel, delayed
 
     # Every task carries the controller's pickle (bytes, a few tens of kB); a worker process
     # unpickles it on its first task only and reuses that copy for the others.
-    shipped = _ship(ctrl)
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
     tasks = (delayed(_run_shipped)(shipped, plan.common, c, keep, plan.settling) for c in chunks)
-    return _collect(parallel(tasks), bar)
+    results = parallel(tasks)
+    try:
+        _collect(results, out, bar)
+    finally:
+        # Stopped between two results (Ctrl-C, SIGTERM): closing the generator makes joblib
+        # kill its worker processes now rather than whenever the generator is collected.
+        # (An error inside the generator, a worker's death included, has done so already.)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # joblib's note that some tasks went unused
+            results.close()
+
+
+def _identity(x: _Shipped) -> _Shipped:
+    """The task that gives the shipped controller to a Dask cluster."""
+    return x
 
 
 def _run_dask(
-    ctrl: Controller,
+    shipped: _Shipped,
     plan: _Plan,
     chunks: list[_Chunk],
     keep: bool,
+    out: list[_Rows],
     bar: _Bar | None,
     client: Client,
-) -> list[_Rows]:
+) -> None:
     from dask.distributed import as_completed
 
-    # The controller's pickle goes to every worker once, not with every task; each worker
-    # thread unpickles its own copy on its first task.
-    remote = client.scatter(_ship(ctrl), broadcast=True, hash=False)
+    # The controller is a task of its own, not scattered data: its pickle reaches a worker
+    # once (with the first task there that needs it), and when every worker holding it is
+    # lost the scheduler makes it again from this task, where scattered data would be gone
+    # and the batch cancelled.
+    remote = client.submit(_identity, shipped, pure=False)
     futures = [
         client.submit(_run_shipped, remote, plan.common, c, keep, plan.settling, pure=False)
         for c in chunks
     ]
+    pending = set(futures)
+    done = as_completed(futures, loop=client.loop)  # this client's, default or not
+    del futures  # a task's future is dropped once its rows are here: a result lost with its
+    # worker afterwards is not made again
     try:
-        return _collect((f.result() for f in as_completed(futures)), bar)
-    except Exception as exc:
-        raise SimulationError(f"the Dask backend failed: {type(exc).__name__}: {exc}") from exc
+        for future in done:
+            rows = future.result()
+            pending.discard(future)
+            _collect((rows,), out, bar)
     finally:
-        client.cancel(futures)
-        client.cancel(remote)
+        client.cancel([*pending, remote])
 
 
 def _dask_client(backend: object) -> Client:
@@ -964,14 +1050,21 @@ def _dask_client(backend: object) -> Client:
             "pip install 'pidpbc_pin[dask]'"
         ) from exc
     if isinstance(backend, Client):
-        return backend
-    try:
-        return default_client()
-    except ValueError as exc:
+        client = backend
+    else:
+        try:
+            client = default_client()
+        except ValueError as exc:
+            raise ConfigurationError(
+                "backend='dask' uses the current dask.distributed Client, and none is running: "
+                "start one (client = dask.distributed.Client(...)) or pass backend=client"
+            ) from exc
+    if client.status in ("closing", "closed"):
         raise ConfigurationError(
-            "backend='dask' uses the current dask.distributed Client, and none is running: "
-            "start one (client = dask.distributed.Client(...)) or pass backend=client"
-        ) from exc
+            f"the Dask client is {client.status}: start a new one "
+            "(client = dask.distributed.Client(...)) for the batch"
+        )
+    return client
 
 
 def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | None, int]:
@@ -1032,6 +1125,7 @@ def simulate_many(
     keep_trajectories: bool = False,
     progress: bool | None = None,
     settling: Mapping[str, object] | None = None,
+    on_error: str = "raise",
     **kwargs: Any,
 ) -> BatchResult:
     """Run independent closed loops ``simulate(ctrl, q0s[i], v0=v0s[i], **kwargs, ...)``.
@@ -1077,22 +1171,51 @@ def simulate_many(
             and the batch has more than one task).
         settling: keywords of :meth:`~pidpbc_pin.Trajectory.settling_time` for the
             settling-time column (default ``{"band": 0.02}``).
+        on_error: what a failure of the batch itself does (a worker process that dies, a
+            Dask cluster that fails; not a run that raises, which fails its own row):
+            ``"raise"`` (default) a :class:`~pidpbc_pin.errors.BatchError` carrying the
+            partial result, ``"keep"`` return that partial result. Ctrl-C raises
+            :class:`~pidpbc_pin.errors.BatchInterrupted` either way.
         kwargs: ``simulate`` keywords common to all runs (``t_final``, ``n_out``,
             ``setpoints``, ``rtol``...).
 
     Returns:
         A :class:`BatchResult`, one row per run in input order. A run that raised (a start
         where the control law is singular, a bad per-run option) has status ``"error"``
-        and the exception in its message; the batch goes on.
+        and the exception in its message; the batch goes on. With ``on_error="keep"``, after
+        a failure of the batch: the partial result, the runs that did not come back with
+        status ``"missing"`` (``result.missing``; ``result.q0[result.missing]`` starts them
+        again).
+
+    Faults of the batch itself:
+
+    - a worker process that dies (joblib's ``TerminatedWorkerError``: the other workers
+      are stopped too), a Dask task that fails or is lost too often, anything else that
+      goes wrong outside the runs: :class:`~pidpbc_pin.errors.BatchError` (or the partial
+      result, ``on_error="keep"``); the rows that came back before are in ``exc.partial``;
+    - Ctrl-C (``KeyboardInterrupt``) on this process: the local workers are stopped, the
+      Dask tasks cancelled, and :class:`~pidpbc_pin.errors.BatchInterrupted` carries the
+      rows that came back before;
+    - SIGTERM on this process (when it has SIGTERM's default action and the batch runs in
+      the main thread): the workers are stopped likewise and the process exits with status
+      143 (``SystemExit``) instead of at once, leaving worker processes behind;
+    - a Dask worker lost, even the last one holding the controller: the scheduler makes
+      its tasks again elsewhere (the controller too), with rows equal bit for bit.
+
+    The rows come back a task at a time (``chunk_size`` runs; one at a time serially), so
+    a fault loses at most the tasks under way.
 
     Raises:
-        ConfigurationError: shapes, sizes or types of the batch arguments, unknown
-            keywords, a bad ``n_jobs``, ``backend``, ``chunk_size`` or ``settling``, Dask
-            asked for but not installed or not running, a common keyword that
+        ConfigurationError: shapes, sizes or types of the batch arguments, no runs at all,
+            unknown keywords, a bad ``n_jobs``, ``backend``, ``chunk_size``, ``settling``
+            or ``on_error``, Dask asked for but not installed or not running, a closed
+            Dask client, a common keyword that
             :func:`~pidpbc_pin.simulate` rejects for every run, a controller that cannot be
             pickled for worker processes (all raised before any run starts).
-        SimulationError: a common set point that cannot be assigned (before any run), or
-            the Dask cluster failed (not a run: runs fail into their rows).
+        SimulationError: a common set point that cannot be assigned (before any run).
+        BatchError: the batch failed (a :class:`~pidpbc_pin.SimulationError`; see above),
+            with ``on_error="raise"``.
+        BatchInterrupted: Ctrl-C during the batch (a ``KeyboardInterrupt``).
 
     Example:
         >>> import numpy as np, pidpbc_pin as pp
@@ -1103,6 +1226,8 @@ def simulate_many(
         >>> len(runs), runs.counts()
         (2, {'success': 2})
     """
+    if not (isinstance(on_error, str) and on_error in ON_ERROR):
+        raise ConfigurationError(f"on_error must be 'raise' or 'keep', got {on_error!r}")
     plan = _plan(
         ctrl,
         q0s,
@@ -1116,17 +1241,82 @@ def simulate_many(
     _validate_common(ctrl, plan)
     size = _chunk_size(chunk_size, plan.N, workers)
     chunks = _chunks(plan, size)
-    bar = _progress_bar(progress, plan.N, len(chunks))
+    shipped = None if kind == "serial" else _ship(ctrl)  # pickled once, before any run
     keep = bool(keep_trajectories)
+    rows: list[_Rows] = []  # the tasks' rows, as they come back
+
+    def table(why: str | None = None) -> BatchResult:
+        done = rows if why is None else _with_missing(rows, plan.N, ctrl, keep, why)
+        elapsed = time.perf_counter() - t0
+        return _table(ctrl, plan, done, keep, kind, workers, size, elapsed)
+
+    bar = _progress_bar(progress, plan.N, len(chunks))
     t0 = time.perf_counter()
-    if client is not None:  # kind == "dask"
-        rows = _run_dask(ctrl, plan, chunks, keep, bar, client)
-    elif kind == "joblib":
-        rows = _run_joblib(ctrl, plan, chunks, keep, bar, workers)
-    else:
-        rows = _run_serial(ctrl, plan, chunks, keep, bar)
-    elapsed = time.perf_counter() - t0
-    return _table(ctrl, plan, rows, keep, kind, workers, size, elapsed)
+    try:
+        with _sigterm_exits():
+            if client is not None:  # kind == "dask"
+                assert shipped is not None
+                _run_dask(shipped, plan, chunks, keep, rows, bar, client)
+            elif kind == "joblib":
+                assert shipped is not None
+                _run_joblib(shipped, plan, chunks, keep, rows, bar, workers)
+            else:
+                _run_serial(ctrl, plan, chunks, keep, rows, bar)
+    except KeyboardInterrupt as exc:
+        why = "the batch was interrupted (KeyboardInterrupt) before this run came back"
+        raise BatchInterrupted(table(why)) from exc
+    except Exception as exc:
+        first = str(exc).strip().splitlines()
+        reason = f"{type(exc).__name__}: {first[0]}" if first else type(exc).__name__
+        partial = table(f"the batch stopped before this run came back ({reason})")
+        if on_error == "keep":
+            return partial
+        raise BatchError(partial, reason) from exc
+    finally:
+        if bar is not None:
+            bar.close()
+    return table()
+
+
+def _with_missing(
+    parts: list[_Rows], N: int, ctrl: Controller, keep: bool, why: str
+) -> list[_Rows]:
+    """``parts`` and one more task's rows: a ``"missing"`` row (message ``why``) for each of
+    the N runs that no part holds."""
+    done = np.zeros(N, dtype=bool)
+    for part in parts:
+        done[part.run] = True
+    n, m = ctrl.robot.n, ctrl.robot.m
+    lost = [_no_result(int(i), MISSING, why, n, m) for i in np.flatnonzero(~done)]
+    return [*parts, _pack(lost, n, m, keep)] if lost else parts
+
+
+@contextmanager
+def _sigterm_exits() -> Iterator[None]:
+    """SIGTERM during the batch raises ``SystemExit(143)`` (128 + SIGTERM) in this thread.
+
+    SIGTERM's default action ends the process at once, and the joblib worker processes it
+    leaves behind go on for minutes; raised as an exception, it stops the batch as Ctrl-C
+    does (joblib kills its workers, Dask's tasks are cancelled) and the process then exits
+    through its usual clean-up. Only while SIGTERM has its default action (a handler of the
+    program's own is left alone) and in the main thread (the only one that may set signal
+    handlers); the default comes back after the batch.
+    """
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    ):
+        yield
+        return
+
+    def exit_now(signum: int, frame: object) -> None:
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, exit_now)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 def _table(

@@ -5,9 +5,14 @@ type that fits, so callers can catch either:
 
 - ``ValueError`` for bad input: every class here except the three below
   (:class:`URDFFileNotFound` is a ``FileNotFoundError`` too);
-- ``RuntimeError`` for :class:`SimulationError` (a run that cannot be started or continued);
+- ``RuntimeError`` for :class:`SimulationError` (a run that cannot be started or continued)
+  and :class:`BatchError` (a batch of runs that stopped before its end);
 - ``ImportError`` for :class:`MeshcatUnavailable` and :class:`ControlUnavailable` (an
   optional package that is not installed).
+
+The one exception of the family that is not a :class:`PidPbcError` is
+:class:`BatchInterrupted`, a ``KeyboardInterrupt``: Ctrl-C during a batch must still stop a
+program whose ``except Exception`` would catch an error.
 
 Every warning derives from :class:`PidPbcWarning`, a ``UserWarning``. Subclasses carry
 structured fields and build their own message. The modules that raise them re-export them
@@ -22,6 +27,8 @@ import numpy as np
 
 __all__ = [
     "ActuationError",
+    "BatchError",
+    "BatchInterrupted",
     "ConfigurationError",
     "ControlUnavailable",
     "EquilibriumError",
@@ -191,6 +198,55 @@ class EquilibriumError(PidPbcError, ValueError):
 
 class SimulationError(PidPbcError, RuntimeError):
     """A closed-loop simulation cannot be started or run."""
+
+
+class BatchError(SimulationError):
+    """A batch of runs (``simulate_many``) stopped before every run had come back: a worker
+    process died, the Dask cluster failed, or anything else went wrong outside the runs
+    themselves (a run that raises only fails its own row).
+
+    Attributes:
+        partial: the ``BatchResult`` of the whole batch, in input order: the rows that came
+            back, and the others marked (status ``"missing"``, NaN values, the reason in their
+            message).
+        missing: indices (k,) of the runs without a result (``partial.missing``).
+        reason: what stopped the batch (``"TypeName: message"`` of the cause).
+    """
+
+    def __init__(self, partial: object, reason: str) -> None:
+        self.partial = partial
+        self.missing = np.asarray(getattr(partial, "missing", ()), dtype=np.int64)
+        self.reason = reason
+        total = len(partial) if hasattr(partial, "__len__") else 0
+        super().__init__(
+            f"the batch stopped with {total - self.missing.size} of {total} runs done "
+            f"({reason}); the finished rows are in .partial, the {self.missing.size} missing "
+            "ones in .missing (simulate_many(..., on_error='keep') returns them instead)"
+        )
+
+
+class BatchInterrupted(KeyboardInterrupt):
+    """Ctrl-C (SIGINT) on the process that drives a batch (``simulate_many``): the workers
+    are stopped, and the rows finished before travel with the interrupt.
+
+    A ``KeyboardInterrupt``, not a :class:`PidPbcError`: it stops a program the way Ctrl-C
+    does, even through ``except Exception``; catch it by name (or as ``KeyboardInterrupt``)
+    to keep the rows.
+
+    Attributes:
+        partial: the ``BatchResult`` of the whole batch, in input order, the runs without a
+            result marked (status ``"missing"``).
+        missing: indices (k,) of the runs without a result.
+    """
+
+    def __init__(self, partial: object) -> None:
+        self.partial = partial
+        self.missing = np.asarray(getattr(partial, "missing", ()), dtype=np.int64)
+        total = len(partial) if hasattr(partial, "__len__") else 0
+        super().__init__(
+            f"the batch was interrupted with {total - self.missing.size} of {total} runs done; "
+            "the finished rows are in .partial"
+        )
 
 
 class MeshNotFoundWarning(PidPbcWarning):

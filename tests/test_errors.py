@@ -36,6 +36,10 @@ NOT_VALUE_ERRORS = {
     "ControlUnavailable": ImportError,
 }
 
+#: The one exception of the family that is not a PidPbcError: Ctrl-C during a batch stays a
+#: KeyboardInterrupt (``except Exception`` must not swallow it) and carries the finished rows.
+INTERRUPTS = {"BatchInterrupted": KeyboardInterrupt}
+
 #: Import names whose distribution ``importlib.metadata`` cannot see (cmeel wheels install
 #: their modules outside the distribution's own file list).
 CMEEL = {"pinocchio": "pin", "coal": "coal", "example_robot_data": "example-robot-data-loaders"}
@@ -54,6 +58,9 @@ def test_every_name_in_errors_all_is_a_class_of_the_right_family_and_exported():
         if issubclass(cls, Warning):
             assert issubclass(cls, errors.PidPbcWarning) and issubclass(cls, UserWarning), cls
             assert not issubclass(cls, errors.PidPbcError), cls
+        elif cls.__name__ in INTERRUPTS:
+            assert issubclass(cls, INTERRUPTS[cls.__name__]), cls
+            assert not issubclass(cls, Exception), cls
         else:
             assert issubclass(cls, errors.PidPbcError), cls
         assert cls.__name__ in pp.__all__, cls
@@ -64,9 +71,12 @@ def test_every_name_in_errors_all_is_a_class_of_the_right_family_and_exported():
 def test_builtin_bases_are_the_ones_the_readme_states():
     bases = (ValueError, RuntimeError, ImportError)
     for cls in _classes():
-        if issubclass(cls, Warning) or cls is errors.PidPbcError:
+        if issubclass(cls, Warning) or cls is errors.PidPbcError or cls.__name__ in INTERRUPTS:
             continue
-        expected = NOT_VALUE_ERRORS.get(cls.__name__, ValueError)
+        # a subclass of an error the README names is what that error is (BatchError is a
+        # SimulationError, hence a RuntimeError)
+        stated_for = [c.__name__ for c in cls.__mro__ if c.__name__ in NOT_VALUE_ERRORS]
+        expected = NOT_VALUE_ERRORS[stated_for[0]] if stated_for else ValueError
         assert issubclass(cls, expected), cls
         others = [b for b in bases if b is not expected and issubclass(cls, b)]
         assert not others, f"{cls.__name__} is also {others}"
