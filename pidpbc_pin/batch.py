@@ -23,9 +23,10 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
   cluster fails) the finished rows travel with the :class:`~pidpbc_pin.errors.BatchError`
   (``exc.partial``, the others marked ``"missing"``), or come back as the result with
   ``on_error="keep"``; Ctrl-C raises :class:`~pidpbc_pin.errors.BatchInterrupted` with them,
-  and SIGTERM stops the local workers before the process exits. A controller shipped to a
-  Dask cluster is a task of its own, made again by the scheduler if the workers holding it
-  are lost.
+  and SIGTERM stops the local workers before the process exits; a joblib worker process
+  also ends by itself within a second of its driver, however that ends. A controller
+  shipped to a Dask cluster is a task of its own, made again by the scheduler if the
+  workers holding it are lost.
 """
 
 from __future__ import annotations
@@ -650,6 +651,45 @@ def _run_shipped(
     return _run_chunk(_received(shipped), common, jobs, keep, settling)
 
 
+#: How often a joblib worker process checks that the process driving the batch still runs [s].
+_PARENT_POLL = 0.25
+_WATCHED: list[int] = []  # the driver this worker process watches (once a process)
+
+
+def _end_with_driver(driver: int) -> None:
+    """End this process within :data:`_PARENT_POLL` s of ``driver``, its parent, however the
+    driver ends (SIGKILL, SIGTERM between two batches, a crash): joblib's loky keeps idle
+    worker processes for minutes, long after their driver is gone.
+
+    Only in a process that ``driver`` started itself (not the driver, as with joblib's
+    threading backend, nor a Dask worker): a daemon thread, started on the process's first
+    task, that polls the parent's pid.
+    """
+    if _WATCHED or os.getpid() == driver or os.getppid() != driver:
+        return
+    _WATCHED.append(driver)
+
+    def watch() -> None:
+        while os.getppid() == driver:
+            time.sleep(_PARENT_POLL)
+        os._exit(1)  # the driver is gone: nobody will read this process's results
+
+    threading.Thread(target=watch, name="pidpbc_pin-driver-watch", daemon=True).start()
+
+
+def _run_local(
+    driver: int,
+    shipped: _Shipped,
+    common: Keywords,
+    jobs: _Chunk,
+    keep: bool,
+    settling: Settling,
+) -> _Rows:
+    """:func:`_run_shipped` in a joblib worker process, which ends when ``driver`` does."""
+    _end_with_driver(driver)
+    return _run_shipped(shipped, common, jobs, keep, settling)
+
+
 # ---------------------------------------------------------------------------- validation
 def _vectors(x: ArrayLike, what: str, n: int, names: Sequence[str]) -> np.ndarray:
     """(n,) or (N, n) finite float64 -> (1 or N, n)."""
@@ -989,7 +1029,8 @@ def _run_joblib(
     # Every task carries the controller's pickle (bytes, a few tens of kB); a worker process
     # unpickles it on its first task only and reuses that copy for the others.
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
-    tasks = (delayed(_run_shipped)(shipped, plan.common, c, keep, plan.settling) for c in chunks)
+    me = os.getpid()
+    tasks = (delayed(_run_local)(me, shipped, plan.common, c, keep, plan.settling) for c in chunks)
     results = parallel(tasks)
     try:
         _collect(results, out, bar)
@@ -1029,8 +1070,9 @@ def _run_dask(
     ]
     pending = set(futures)
     done = as_completed(futures, loop=client.loop)  # this client's, default or not
-    del futures  # a task's future is dropped once its rows are here: a result lost with its
+    # a task's future is dropped once its rows are here, so that a result lost with its
     # worker afterwards is not made again
+    del futures
     try:
         for future in done:
             rows = future.result()
@@ -1197,8 +1239,11 @@ def simulate_many(
       Dask tasks cancelled, and :class:`~pidpbc_pin.errors.BatchInterrupted` carries the
       rows that came back before;
     - SIGTERM on this process (when it has SIGTERM's default action and the batch runs in
-      the main thread): the workers are stopped likewise and the process exits with status
-      143 (``SystemExit``) instead of at once, leaving worker processes behind;
+      the main thread): the workers are stopped likewise, then the process exits with
+      status 143 (``SystemExit``); the default action would end it at once and leave the
+      worker processes running;
+    - the driver killed outright (SIGKILL, or SIGTERM between two batches): each joblib
+      worker process sees its driver gone and ends within a second;
     - a Dask worker lost, even the last one holding the controller: the scheduler makes
       its tasks again elsewhere (the controller too), with rows equal bit for bit.
 

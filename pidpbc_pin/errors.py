@@ -224,6 +224,9 @@ class BatchError(SimulationError):
             "ones in .missing (simulate_many(..., on_error='keep') returns them instead)"
         )
 
+    def __reduce__(self) -> tuple[type, tuple[object, str]]:
+        return type(self), (self.partial, self.reason)
+
 
 class BatchInterrupted(KeyboardInterrupt):
     """Ctrl-C (SIGINT) on the process that drives a batch (``simulate_many``): the workers
@@ -247,6 +250,9 @@ class BatchInterrupted(KeyboardInterrupt):
             f"the batch was interrupted with {total - self.missing.size} of {total} runs done; "
             "the finished rows are in .partial"
         )
+
+    def __reduce__(self) -> tuple[type, tuple[object]]:
+        return type(self), (self.partial,)
 
 
 class MeshNotFoundWarning(PidPbcWarning):

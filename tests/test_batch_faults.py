@@ -341,6 +341,15 @@ def test_sigterm_on_the_driver_stops_its_workers(tmp_path):
 
 
 @pytest.mark.slow
+def test_workers_end_with_a_driver_killed_outright(tmp_path):
+    # SIGKILL leaves the driver no chance to stop them: each worker watches its driver
+    proc, workers = _driver_under_way(tmp_path, 4)
+    proc.kill()
+    assert proc.wait(timeout=30) == -signal.SIGKILL
+    _gone_within(workers, 5.0)
+
+
+@pytest.mark.slow
 def test_ctrl_c_on_the_driver_keeps_the_finished_rows_and_stops_the_workers(tmp_path):
     proc, workers = _driver_under_way(tmp_path, 8)  # at most 2 under way: >= 6 finished
     proc.send_signal(signal.SIGINT)
