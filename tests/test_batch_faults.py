@@ -128,6 +128,31 @@ def test_partial_rows_and_their_summary(ctrl):
     assert not issubclass(BatchInterrupted, Exception)  # except Exception does not stop Ctrl-C
 
 
+class InterruptAt:
+    """A zero disturbance (m,) that raises KeyboardInterrupt on its first call, as Ctrl-C
+    arriving during that run would."""
+
+    def __init__(self, m: int = 1) -> None:
+        self.m = m
+
+    def __call__(self, t: float) -> np.ndarray:
+        raise KeyboardInterrupt
+
+
+def test_ctrl_c_in_a_serial_batch_keeps_every_run_finished_before(ctrl):
+    N = 6
+    dist = [InterruptAt() if i == 4 else np.zeros(1) for i in range(N)]
+    reference = pp.simulate_many(ctrl, _q0s(N)[:4], disturbances=dist[:4], n_jobs=1, **SHORT)
+    with pytest.raises(BatchInterrupted, match="interrupted with 4 of 6 runs done") as info:
+        # one task of 6 runs: the rows still come back one by one
+        pp.simulate_many(ctrl, _q0s(N), disturbances=dist, n_jobs=1, chunk_size=6, **SHORT)
+    partial = info.value.partial
+    assert list(partial.missing) == [4, 5] and list(info.value.missing) == [4, 5]
+    assert isinstance(info.value.__cause__, KeyboardInterrupt)
+    _same_rows(partial, reference, range(4))
+    assert "KeyboardInterrupt" in partial.message[4]
+
+
 # ---------------------------------------------------------------------------- joblib
 @pytest.fixture(scope="module")
 def killed_reference(ctrl, tmp_path_factory):
