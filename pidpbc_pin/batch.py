@@ -24,9 +24,9 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
   (``exc.partial``, the others marked ``"missing"``), or come back as the result with
   ``on_error="keep"``; Ctrl-C raises :class:`~pidpbc_pin.errors.BatchInterrupted` with them,
   and SIGTERM stops the local workers before the process exits; a joblib worker process
-  also ends by itself within a second of its driver, however that ends. A controller
-  shipped to a Dask cluster is a task of its own, made again by the scheduler if the
-  workers holding it are lost.
+  also ends by itself within a second of its driver, however that ends. When a Dask
+  cluster loses every copy of the controller, the batch sends it again (at most 3 times)
+  with the tasks it cancelled.
 """
 
 from __future__ import annotations
@@ -1043,9 +1043,8 @@ def _run_joblib(
             results.close()
 
 
-def _identity(x: _Shipped) -> _Shipped:
-    """The task that gives the shipped controller to a Dask cluster."""
-    return x
+#: Times a Dask batch sends its controller again after the cluster lost every copy of it.
+_RESHIPMENTS = 3
 
 
 def _run_dask(
@@ -1057,26 +1056,39 @@ def _run_dask(
     bar: _Bar | None,
     client: Client,
 ) -> None:
-    from dask.distributed import as_completed
+    from dask.distributed import CancelledError, as_completed
 
-    # The controller is a task of its own, not scattered data: its pickle reaches a worker
-    # once (with the first task there that needs it), and when every worker holding it is
-    # lost the scheduler makes it again from this task, where scattered data would be gone
-    # and the batch cancelled.
-    remote = client.submit(_identity, shipped, pure=False)
-    futures = [
-        client.submit(_run_shipped, remote, plan.common, c, keep, plan.settling, pure=False)
-        for c in chunks
-    ]
-    pending = set(futures)
-    done = as_completed(futures, loop=client.loop)  # this client's, default or not
-    # a task's future is dropped once its rows are here, so that a result lost with its
-    # worker afterwards is not made again
-    del futures
+    # The controller's pickle goes to every worker once, not with every task; each worker
+    # thread unpickles its own copy on its first task. Scattered data is not made again when
+    # every worker holding it is lost: the scheduler forgets it and cancels the tasks that
+    # need it. Those come back cancelled here, and are sent again with a new copy.
+    def ship() -> Any:
+        return client.scatter(shipped, broadcast=True, hash=False)
+
+    def submit(remote: Any, chunk: _Chunk) -> Any:
+        return client.submit(
+            _run_shipped, remote, plan.common, chunk, keep, plan.settling, pure=False
+        )
+
+    remote, shipment = ship(), 0  # the current copy, and how many were sent before it
+    pending = {submit(remote, c): (k, shipment) for k, c in enumerate(chunks)}
+    # this client's loop, default client or not; a task's future is dropped once its rows
+    # are here, so that a result lost with its worker afterwards is not made again
+    done = as_completed(list(pending), loop=client.loop)
     try:
         for future in done:
-            rows = future.result()
-            pending.discard(future)
+            k, sent_with = pending.pop(future)
+            try:
+                rows = future.result()
+            except CancelledError:
+                if sent_with == shipment:  # the first task to find the current copy lost
+                    if shipment >= _RESHIPMENTS:
+                        raise
+                    remote, shipment = ship(), shipment + 1
+                again = submit(remote, chunks[k])
+                pending[again] = (k, shipment)
+                done.add(again)
+                continue
             _collect((rows,), out, bar)
     finally:
         client.cancel([*pending, remote])
@@ -1244,8 +1256,9 @@ def simulate_many(
       worker processes running;
     - the driver killed outright (SIGKILL, or SIGTERM between two batches): each joblib
       worker process sees its driver gone and ends within a second;
-    - a Dask worker lost, even the last one holding the controller: the scheduler makes
-      its tasks again elsewhere (the controller too), with rows equal bit for bit.
+    - a Dask worker lost: the scheduler makes its tasks again elsewhere; if no copy of the
+      controller is left on the cluster, the batch sends it again (at most 3 times) with
+      the tasks that needed it; the rows are equal bit for bit either way.
 
     The rows come back a task at a time (``chunk_size`` runs; one at a time serially), so
     a fault loses at most the tasks under way.

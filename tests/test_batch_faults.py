@@ -232,7 +232,7 @@ def test_a_closed_dask_client_is_a_configuration_error(ctrl, cluster):
 
 
 @pytest.mark.slow
-def test_dask_losing_every_worker_that_holds_the_controller_makes_it_again(
+def test_dask_losing_every_worker_that_holds_the_controller_sends_it_again(
     ctrl, cluster, tmp_path, killed_reference
 ):
     distributed = pytest.importorskip("dask.distributed")
