@@ -13,6 +13,9 @@ True
 
 from __future__ import annotations
 
+import logging
+from importlib.metadata import PackageNotFoundError
+from importlib.metadata import version as _distribution_version
 from typing import TYPE_CHECKING
 
 from ._lazy import lazy_getattr
@@ -45,7 +48,18 @@ from .errors import (  # every exception and warning class (errors.__all__)
 )
 from .robot import Robot, Spring
 
-__version__ = "0.1.0"
+try:
+    #: The installed distribution's version (``pyproject.toml``'s ``[project] version``), read
+    #: from its metadata so that the two cannot disagree.
+    __version__: str = _distribution_version("pidpbc_pin")
+except PackageNotFoundError:  # pragma: no cover - a source tree imported without installing
+    __version__ = "0+unknown"
+
+# The library logs through the "pidpbc_pin" logger and its children (one per module) and
+# never prints; it adds no handler beyond this one, which keeps records from reaching
+# Python's last-resort handler when the application configures none (the logging HOWTO's
+# advice for libraries). ``pidpbc -v``/``-q`` set the level.
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 # Public names defined in submodules that are imported on first use, so that
 # ``import pidpbc_pin`` stays cheap: it imports Pinocchio and NumPy, and never scipy's
