@@ -60,7 +60,7 @@ from .reports import AssumptionResult, CheckReport, domain_text
 from .robot import Robot
 
 if TYPE_CHECKING:
-    from .protocols import ArrayLike, DomainLike, FloatArray, IntArray
+    from .protocols import ArrayLike, DomainLike, FloatArray, IntArray, SeedLike
 
 __all__ = [
     "BISECTION_STEPS",
@@ -435,7 +435,7 @@ def _concat(parts: list[_Metrics]) -> _Metrics:
 def check_assumptions(
     robot: Robot,
     samples: int = 256,
-    seed: int | None = 0,
+    seed: SeedLike = 0,
     domain: DomainLike = None,
     tolerance: float | None = None,
 ) -> AssumptionReport:
@@ -498,8 +498,10 @@ def check_assumptions(
     Args:
         robot: the robot.
         samples: number of sampled configurations (>= 1).
-        seed: seed of ``numpy.random.default_rng``; ``None`` draws a fresh seed, recorded
-            in the report.
+        seed: seed of ``numpy.random.default_rng``: an int >= 0, a
+            ``numpy.random.Generator`` (drawn from once) or a ``numpy.random.SeedSequence``;
+            ``None`` draws a fresh seed. The report records the int used
+            (:func:`~pidpbc_pin.validation.seed`): passing it back reproduces the report.
         domain: ``None`` for :meth:`Robot.default_domain`; a box ``(lower, upper)`` of two
             arrays of size n in the order ``robot.coordinate_names`` [rad] or [m]; or a
             dict ``{joint: (lower, upper)}`` overriding the default box for some joints.

@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDic
 
 import numpy as np
 
+from . import validation
 from .errors import ConfigurationError, PidPbcError, SimulationError
 from .reports import Result, Table
 from .robot import Robot
@@ -48,6 +49,7 @@ if TYPE_CHECKING:
     from dask.distributed import Client
     from numpy.typing import ArrayLike
 
+    from .protocols import SeedLike
     from .simulation import Controller
 
 __all__ = ["BATCH_STATUSES", "BatchResult", "RunSummary", "simulate_many"]
@@ -720,9 +722,25 @@ def _simulate_keywords() -> set[str] | None:
 
 def _spawn_seeds(seed: int, N: int) -> list[int]:
     """N independent seeds derived from one (NumPy's SeedSequence spawning)."""
-    if seed < 0:
-        raise ConfigurationError(f"seeds must be an integer >= 0 or one per run, got {seed!r}")
+    seed = validation.seed(seed, "seeds")
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(N)]
+
+
+def _is_one_seed(value: object) -> bool:
+    """``seeds=`` as one seed for the whole batch (spawned N times), not one per run."""
+    return isinstance(value, (int, np.integer, np.random.Generator, np.random.SeedSequence))
+
+
+def _resolve_seeds(common: Keywords, extras: list[Keywords]) -> None:
+    """Every ``seed`` of the batch as the integer it stands for, here in the caller's
+    process and in input order (:func:`~pidpbc_pin.validation.seed`): a Generator is drawn
+    from once per run that names it, so the runs do not depend on which worker gets a copy
+    of it, and a bad seed is refused before any run starts."""
+    if common.get("seed") is not None:
+        common["seed"] = validation.seed(common["seed"])
+    for i, extra in enumerate(extras):
+        if extra.get("seed") is not None:
+            extra["seed"] = validation.seed(extra["seed"], f"the seed of run {i}")
 
 
 @dataclass
@@ -773,7 +791,7 @@ def _plan(
             )
         if key in common:
             raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
-        if arg == "seeds" and isinstance(value, (int, np.integer)):
+        if arg == "seeds" and _is_one_seed(value):
             continue  # spawned once N is known
         lists[arg] = _per_run_list(value, arg)
     if options is not None:
@@ -788,9 +806,10 @@ def _plan(
         if extra.get("plant") is robot:
             extra["plant"] = None
     seeds = per_run.get("seeds")
-    if isinstance(seeds, (int, np.integer)):
-        for i, seed in enumerate(_spawn_seeds(int(seeds), N)):
+    if _is_one_seed(seeds):
+        for i, seed in enumerate(_spawn_seeds(cast(int, seeds), N)):
             extras[i]["seed"] = seed
+    _resolve_seeds(common, extras)
     _own_plant_travels_with_the_controller(robot, common, extras)
     return _Plan(
         np.broadcast_to(q, (N, n)).copy(),
@@ -1079,7 +1098,7 @@ def simulate_many(
     *,
     plants: Sequence[Robot] | None = None,
     disturbances: Sequence[Disturbance] | None = None,
-    seeds: int | Sequence[int | None] | None = None,
+    seeds: SeedLike | Sequence[SeedLike] = None,
     options: Sequence[Mapping[str, Any]] | None = None,
     n_jobs: int = -1,
     backend: Backend = None,
@@ -1114,8 +1133,12 @@ def simulate_many(
         plants: per-run plants, one :class:`~pidpbc_pin.Robot` per run (``simulate(...,
             plant=)``: the motion of run i comes from ``plants[i]``).
         disturbances: per-run ``simulate(..., disturbance=)`` values.
-        seeds: per-run ``simulate(..., seed=)`` values, or one int from which N independent
-            seeds are spawned (``numpy.random.SeedSequence(seeds).spawn(N)``).
+        seeds: per-run ``simulate(..., seed=)`` values, or one seed (an int, a
+            ``numpy.random.Generator`` or a ``numpy.random.SeedSequence``) from which N
+            independent seeds are spawned (``numpy.random.SeedSequence(s).spawn(N)``, s the
+            integer it stands for: :func:`~pidpbc_pin.validation.seed`; a Generator is drawn
+            from once per call). Every seed, common or per run, is resolved to its integer
+            in this process, in input order, before the runs start.
         options: per-run dicts of further ``simulate`` keywords (e.g. ``{"z1_0": ...}``,
             ``{"setpoints": [...]}``), over the common ones.
         n_jobs: joblib worker processes: -1 all cores, -k all but k - 1, 1 serial in this

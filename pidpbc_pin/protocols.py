@@ -21,7 +21,7 @@ True
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Protocol, TypeAlias, runtime_checkable
+from typing import Any, Protocol, TypeAlias, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +33,7 @@ __all__ = [
     "FloatArray",
     "IntArray",
     "RobotLike",
+    "SeedLike",
     "TorqueLimits",
     "TrajectoryLike",
 ]
@@ -53,6 +54,12 @@ IntArray: TypeAlias = NDArray[np.intp]
 #: ``(lower, upper)`` of two arrays (n,) in the order q = (q_u, q_a), or a mapping
 #: ``{joint: (lower, upper)}`` overriding the default box for some joints [rad] or [m].
 DomainLike: TypeAlias = "Mapping[str, ArrayLike] | ArrayLike | None"
+
+#: A seed as every ``seed=`` of the library takes it (SPEC 7): an integer >= 0, a
+#: ``numpy.random.Generator`` (drawn from once per call), a ``numpy.random.SeedSequence``, or
+#: ``None`` (fresh entropy); :func:`pidpbc_pin.validation.seed` turns it into the integer that
+#: results record.
+SeedLike: TypeAlias = "int | np.integer[Any] | np.random.Generator | np.random.SeedSequence | None"
 
 #: Bounds of the actuated forces [N] or [N m] as ``simulate(..., torque_limits=...)`` and
 #: the discrete stepper take them: ``None`` (none), ``"urdf"`` (the URDF's ``<limit effort>``

@@ -28,6 +28,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MAX_SAMPLES",
+    "SEED_BOUND",
     "domain",
     "flag",
     "number",
@@ -165,14 +166,54 @@ def samples(value: object, name: str = "samples") -> int:
     return int(value)
 
 
+#: Seeds the library draws or derives (``None``, a ``Generator``, a spawned
+#: ``SeedSequence``) are below this bound: 32 bits, what every consumer of an integer seed
+#: takes (SciPy's ``seed=`` of ``differential_evolution`` goes through the legacy
+#: ``RandomState``, which refuses more) and what JSON readers keep exactly.
+SEED_BOUND = 2**32
+
+
 def seed(value: object, name: str = "seed") -> int:
-    """A seed of ``numpy.random.default_rng``: a non-negative integer; ``None`` draws a fresh
-    one (returned, so that a report can record it)."""
+    """The integer seed of ``numpy.random.default_rng`` that ``value`` stands for.
+
+    Every ``seed=`` of the library takes what SPEC 7 lists, and records the integer returned
+    here in its result (``report.seed``, ``to_dict()["seed"]``): passing that integer back
+    reproduces the result, and it serialises as a plain JSON number.
+
+    * an integer >= 0 (Python or NumPy): itself;
+    * ``None``: a fresh seed from the operating system's entropy (below
+      :data:`SEED_BOUND`), returned so that the result records it;
+    * a :class:`numpy.random.SeedSequence`: its ``entropy`` when that is an integer and the
+      sequence has no spawn key and the default pool size (so ``SeedSequence(5)`` is seed
+      5: ``default_rng(5)`` builds that very sequence); otherwise the first word of its
+      ``generate_state``, a pure function of the sequence (each spawned child gives its own
+      seed; the sequence is not changed, so the same sequence twice gives the same result);
+    * a :class:`numpy.random.Generator`: one integer below :data:`SEED_BOUND` drawn from
+      it, once per call. The generator advances: two calls with the same generator give
+      two different results, each reproducible from the generator's state before the call
+      (``default_rng(0)`` made afresh gives the same result every time).
+
+    Raises:
+        ConfigurationError: anything else (a negative integer, a float, a bool, the legacy
+            ``RandomState``, a bare ``BitGenerator``).
+    """
     if value is None:
-        return int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
+        return int(np.random.SeedSequence().generate_state(1)[0])
+    if isinstance(value, np.random.Generator):
+        return int(value.integers(0, SEED_BOUND))
+    if isinstance(value, np.random.SeedSequence):
+        entropy = value.entropy
+        if (
+            isinstance(entropy, (int, np.integer))
+            and not value.spawn_key
+            and value.pool_size == np.random.SeedSequence().pool_size
+        ):
+            return int(entropy)
+        return int(value.generate_state(1)[0])
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 0:
         raise ConfigurationError(
-            f"{name} must be a non-negative integer or None, got {value!r:.60}"
+            f"{name} must be an integer >= 0, a numpy.random.Generator, a "
+            f"numpy.random.SeedSequence or None, got {type(value).__name__} {value!r:.60}"
         )
     return int(value)
 

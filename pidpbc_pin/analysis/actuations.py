@@ -22,6 +22,7 @@ from ..reports import Result, Table, jsonable
 
 if TYPE_CHECKING:
     from ..assumptions import AssumptionReport
+    from ..protocols import SeedLike
     from ..robot import Robot
 
 __all__ = ["MAX_SUBSETS", "ActuationChoice", "ActuationTable", "find_actuations"]
@@ -274,7 +275,7 @@ def find_actuations(
     urdf_or_robot: Robot | str | os.PathLike[str],
     max_actuated: int | None = None,
     samples: int = 64,
-    seed: int = 0,
+    seed: SeedLike = 0,
     *,
     candidates: Sequence[str] | None = None,
     domain: Mapping[str, Sequence[float]] | None = None,
@@ -298,7 +299,9 @@ def find_actuations(
         urdf_or_robot: a :class:`~pidpbc_pin.Robot` (its gravity and springs are kept), the
             name of a bundled model, a URDF path or an XML string.
         max_actuated: largest number of actuated joints (1 to n - 1; default n - 1).
-        samples, seed: of each checker run.
+        samples, seed: of each checker run (``seed`` as for
+            :func:`~pidpbc_pin.check_assumptions`: a Generator is drawn from once, and every
+            choice is checked on the same samples).
         candidates: joints allowed to be actuated (default: every movable joint).
         domain: sampling box per joint name, ``{joint: (lower, upper)}`` (a dict, so that it
             means the same for every coordinate order); default: each choice's default

@@ -143,7 +143,10 @@ class Scenarios:
             the last 10 % of the run.
         robust_tolerance: convergence tolerance of the robustness runs [rad]/[m] (the same
             test with this tolerance).
-        seed: seed of the region samples and the noise.
+        seed: seed of the region samples and the noise: an int >= 0, a
+            ``numpy.random.Generator`` or a ``numpy.random.SeedSequence``, stored as the int
+            it stands for (:func:`~pidpbc_pin.validation.seed`; a Generator is drawn from
+            once, when the Scenarios is made).
         n_jobs: worker processes of the batches (``simulate_many``).
         horizon: ``"auto"`` (default) or ``"fixed"``, see ``t_final``.
         max_t_final: the longest horizon ``"auto"`` gives [s] (default :data:`HORIZON_CAP`).
@@ -202,7 +205,9 @@ class Scenarios:
             _number("saturation", self.saturation, high=1.0 + 1e-12)
         _number("tolerance", self.tolerance, unit="[rad]/[m]")
         _number("robust_tolerance", self.robust_tolerance, unit="[rad]/[m]")
-        validation.seed(self.seed, "Scenarios.seed")
+        # an int, a Generator (drawn from once, here) or a SeedSequence: stored as the int
+        # it stands for, so that the scenarios (and a comparison's to_dict) replay exactly
+        object.__setattr__(self, "seed", validation.seed(self.seed, "Scenarios.seed"))
         if (
             isinstance(self.n_jobs, bool)
             or not isinstance(self.n_jobs, (int, np.integer))

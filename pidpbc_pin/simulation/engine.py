@@ -18,7 +18,7 @@ from .trajectory import Trajectory
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-    from ..protocols import TorqueLimits
+    from ..protocols import SeedLike, TorqueLimits
     from ..robot import Robot
     from .protocol import Controller, SupportsStop
 
@@ -137,7 +137,7 @@ def simulate(
     damping: bool = True,
     disturbance: ArrayLike | Callable[[float], ArrayLike] | None = None,
     measurement_noise: ArrayLike | None = None,
-    seed: int | None = None,
+    seed: SeedLike = None,
     torque_limits: TorqueLimits = None,
     engine: str = "pinocchio",
     joint_limits: str = "refuse",
@@ -283,7 +283,9 @@ def simulate(
             a callable ``t -> (m,)`` [N] or [N m].
         measurement_noise: std of the noise on (q, qdot) seen by a sampled-data controller:
             a number, a (2n,) array or a pair (std_q, std_qdot) [m], [rad], [m/s], [rad/s].
-        seed: seed of the measurement noise (an integer >= 0).
+        seed: seed of the measurement noise: an integer >= 0, a ``numpy.random.Generator``
+            (drawn from once, when the run starts) or a ``numpy.random.SeedSequence``
+            (:func:`pidpbc_pin.validation.seed`); ``None``: fresh noise every run.
         torque_limits: ``None``, (m,) limits [N] or [N m] (``inf``: none) or ``"urdf"``
             (the plant's effort limits): the applied torque is clipped;
             :attr:`Trajectory.torque_saturation` counts the saturated samples (ticks with a

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import pinocchio as pin
 
-from .. import _kernels
+from .. import _kernels, validation
 from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
@@ -156,11 +156,8 @@ def plant_options(nominal: Robot, kw: dict[str, Any], period: float) -> dict[str
         plant = nominal
     elif plant is not nominal:
         _check_same_joints(nominal, plant)
-    seed = kw["seed"]
-    if seed is not None and (
-        isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)) or seed < 0
-    ):
-        raise ConfigurationError(f"seed must be an integer >= 0 or None, got {seed!r}")
+    # None stays None (fresh noise, as default_rng(None)); a Generator is drawn from once
+    seed = None if kw["seed"] is None else validation.seed(kw["seed"])
     damping = kw["damping"]
     if not isinstance(damping, (bool, np.bool_)):
         raise ConfigurationError(f"damping must be True or False, got {damping!r}")
@@ -169,7 +166,7 @@ def plant_options(nominal: Robot, kw: dict[str, Any], period: float) -> dict[str
         "damping": bool(damping),
         "disturbance": _disturbance(kw["disturbance"], nominal.m),
         "noise_std": _noise(kw["measurement_noise"], nominal.n, period),
-        "seed": None if seed is None else int(seed),
+        "seed": seed,
         "torque_limits": _torque_limits(kw["torque_limits"], plant),
     }
 

@@ -223,7 +223,8 @@ API_CASES = [
         "controller",
         "ctrl.check_gains(seed='x')",
         "ConfigurationError",
-        r"seed must be a non-negative integer or None, got 'x'",
+        r"seed must be an integer >= 0, a numpy.random.Generator, a numpy.random.SeedSequence "
+        r"or None, got str 'x'",
     ),
     # ------------------------------------------------------------------ discrete
     (
