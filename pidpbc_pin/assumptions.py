@@ -49,6 +49,7 @@ fails (up to the tolerance), one that holds on every sample may still fail elsew
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, cast
 
@@ -75,6 +76,8 @@ __all__ = [
     "energy_scale",
     "length_scale",
 ]
+
+_log = logging.getLogger(__name__)
 
 #: Tolerance of the identities that are exact in floating point when the assumption holds
 #: (A2, A3, A4, A6, A8): the relative residuals are then of the order of the machine
@@ -568,7 +571,7 @@ def check_assumptions(
         _a8(met, Q, s, N, tol),
         _a9(robot, met, Q, N, ell, e0),
     ]
-    return AssumptionReport(
+    report = AssumptionReport(
         results=tuple(results),
         samples=samples,
         seed=seed,
@@ -581,6 +584,15 @@ def check_assumptions(
         energy_scale=e0,
         load_notes=tuple(robot.load_notes),
     )
+    _log.debug(
+        "check_assumptions: %r in class: %s (%d samples, seed %d; fails: %s)",
+        robot.name,
+        report.in_class,
+        samples,
+        seed,
+        ", ".join(r.name for r in results if not r.holds) or "none",
+    )
+    return report
 
 
 def _frozen(q: ArrayLike) -> FloatArray:

@@ -25,6 +25,7 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 from __future__ import annotations
 
 import inspect
+import logging
 import math
 import os
 import pickle
@@ -38,7 +39,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDic
 
 import numpy as np
 
-from . import validation
+from . import _progress, validation
 from .errors import ConfigurationError, PidPbcError, SimulationError
 from .reports import Result, Table
 from .robot import Robot
@@ -53,6 +54,8 @@ if TYPE_CHECKING:
     from .simulation import Controller
 
 __all__ = ["BATCH_STATUSES", "BatchResult", "RunSummary", "simulate_many"]
+
+_log = logging.getLogger(__name__)
 
 #: Possible values of a run's status: those of :data:`pidpbc_pin.simulation.STATUSES`, and
 #: ``"error"`` for a run that raised before or while running (its message says why).
@@ -957,11 +960,9 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> _Bar | None:
     batch has more than one task."""
     if show is None:
         show = tasks > 1 and bool(getattr(sys.stderr, "isatty", lambda: False)())
-    if not show:
+    if not validation.flag("progress", show):
         return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, unit="run", desc="simulate_many", leave=True)
+    return _progress.make_bar("simulate_many", total, "run")
 
 
 def _collect(results: Iterable[_Rows], bar: _Bar | None) -> list[_Rows]:
@@ -1104,7 +1105,7 @@ def simulate_many(
     backend: Backend = None,
     chunk_size: int | None = None,
     keep_trajectories: bool = False,
-    progress: bool | None = None,
+    progress: bool | None = False,
     settling: Mapping[str, object] | None = None,
     **kwargs: Any,
 ) -> BatchResult:
@@ -1151,8 +1152,9 @@ def simulate_many(
             runs.
         keep_trajectories: also return every :class:`~pidpbc_pin.Trajectory` (memory grows
             with N x samples); by default workers return only the summary rows.
-        progress: a tqdm progress bar: True, False, or None (shown when stderr is a terminal
-            and the batch has more than one task).
+        progress: a tqdm progress bar counting the runs on stderr: True, False (the
+            default), or None (shown when stderr is a terminal and the batch has more than
+            one task).
         settling: keywords of :meth:`~pidpbc_pin.Trajectory.settling_time` for the
             settling-time column (default ``{"band": 0.02}``).
         kwargs: ``simulate`` keywords common to all runs (``t_final``, ``n_out``,
@@ -1204,7 +1206,17 @@ def simulate_many(
     else:
         rows = _run_serial(ctrl, plan, chunks, keep, bar)
     elapsed = time.perf_counter() - t0
-    return _table(ctrl, plan, rows, keep, kind, workers, size, elapsed)
+    table = _table(ctrl, plan, rows, keep, kind, workers, size, elapsed)
+    _log.info(
+        "simulate_many: %d runs on %s (%d workers, %d runs a task) in %.2f s: %s",
+        plan.N,
+        kind,
+        workers,
+        size,
+        elapsed,
+        table.counts(),
+    )
+    return table
 
 
 def _table(

@@ -22,6 +22,7 @@ Lyapunov function, and every one of its states should be ``"converged"`` on a ma
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -45,6 +46,8 @@ if TYPE_CHECKING:
     from .region import RegionEstimate
 
 __all__ = ["BASIN_OUTCOMES", "MAX_GRID_POINTS", "BasinMap", "basin_map"]
+
+_log = logging.getLogger(__name__)
 
 #: The outcomes of a map's points, in this order.
 BASIN_OUTCOMES = ("converged", "unsettled", "diverged", "stopped")
@@ -368,6 +371,7 @@ def basin_map(
     v0: ArrayLike | None = None,
     n_jobs: int = -1,
     backend: Backend = None,
+    progress: bool = False,
     **kwargs: Any,
 ) -> BasinMap:
     """Simulated basin of attraction of a controller on a grid of initial states.
@@ -390,6 +394,7 @@ def basin_map(
         tolerance: convergence tolerance on max |q(t_final) - q*| [rad]/[m].
         v0: initial velocity (n,) of every run [rad/s]/[m/s]; default zero.
         n_jobs, backend: as for :func:`~pidpbc_pin.simulate_many`.
+        progress: a tqdm bar on stderr counting the runs (``simulate_many``'s).
         kwargs: further ``simulate`` keywords common to every run (``plant=``,
             ``torque_limits=``, ``rtol=``...); ``n_out`` defaults to 51 (only the final
             state is used).
@@ -415,14 +420,24 @@ def basin_map(
     q0, axes, values = grid_states(ctrl, grid)
     v0 = None if v0 is None else np.array(robot.check_vector(v0, "v0"))
     kwargs.setdefault("n_out", 51)
-    runs = simulate_many(ctrl, q0, v0, t_final=t_final, n_jobs=n_jobs, backend=backend, **kwargs)
+    progress = validation.flag("progress", progress)
+    runs = simulate_many(
+        ctrl,
+        q0,
+        v0,
+        t_final=t_final,
+        n_jobs=n_jobs,
+        backend=backend,
+        progress=progress,
+        **kwargs,
+    )
     err = np.abs(runs.final_error).max(axis=1)
     start = np.abs(runs.q0 - np.asarray(ctrl.q_star, dtype=float)).max(axis=1)
     outcome = tuple(
         _outcome(s, float(e), tolerance, float(d))
         for s, e, d in zip(runs.status, err, start, strict=True)
     )
-    return BasinMap(
+    result = BasinMap(
         controller=f"{type(ctrl).__name__}({robot.name!r})",
         q_star=np.asarray(ctrl.q_star, dtype=float),
         q0=runs.q0,
@@ -439,3 +454,12 @@ def basin_map(
         messages=runs.message,
         robot_name=robot.name,
     )
+    _log.info(
+        "basin_map: %d points, %.1f %% converged within %g in %g s: %s",
+        len(result),
+        100.0 * result.fraction,
+        tolerance,
+        t_final,
+        result.counts(),
+    )
+    return result

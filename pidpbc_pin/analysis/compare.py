@@ -21,6 +21,7 @@ Every run is seeded and deterministic: the same call gives the same table.
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -29,7 +30,7 @@ from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import numpy as np
 
-from .. import validation
+from .. import _progress, validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, Table
 from ..simulation import CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION
@@ -70,6 +71,8 @@ __all__ = [
     "horizon",
     "mismatched_plants",
 ]
+
+_log = logging.getLogger(__name__)
 
 #: The kinds of robustness runs, in the order of the table's columns.
 ROBUST_KINDS = ("model", "noise", "saturation")
@@ -690,18 +693,25 @@ def _row(
     t_final, decay, how = span
     notes: list[str] = [] if sc.horizon == "fixed" else [f"horizon: {how}"]
     region = None
+    _progress.note(f"{label}: certified region")
     try:
         region = region_of_attraction(ctrl, sc.domain, samples=sc.region_samples, seed=sc.seed)
         region_fraction = float(region.fraction)
     except PidPbcError as exc:
         region_fraction = math.nan
         notes.append(f"no certified region: {exc}")
+    _progress.advance()
     basin = None
     if sc.grid is not None:
+        _progress.note(f"{label}: basin map")
         basin = basin_map(
             ctrl, sc.grid, sc.basin_t_final or t_final, tolerance=sc.tolerance, n_jobs=sc.n_jobs
         )
+        _progress.advance()
+    _progress.note(f"{label}: robustness runs")
     kinds, labels, ok = _robust(ctrl, sc, perts, t_final)
+    _progress.advance()
+    _log.info("compare: %s done (region %.3g, robust runs %d)", label, region_fraction, len(ok))
     by_kind = {
         k: float(np.mean([o for kk, o in zip(kinds, ok, strict=True) if kk == k]))
         for k in ROBUST_KINDS
@@ -750,6 +760,8 @@ def compare(
     controllers: Sequence[Controller],
     scenarios: Scenarios | Mapping[str, Any],
     labels: Sequence[str] | None = None,
+    *,
+    progress: bool = False,
 ) -> Comparison:
     """Compare controllers of one robot on the same scenarios: one table.
 
@@ -778,6 +790,8 @@ def compare(
         controllers: the controllers, all of the same robot (same coordinates).
         scenarios: a :class:`Scenarios` (or a dict of its fields).
         labels: names in the table (default: the class names, numbered when repeated).
+        progress: a tqdm bar on stderr counting the stages (per controller: nominal runs,
+            certified region, basin map when there is a grid, robustness runs).
 
     Returns:
         A :class:`Comparison` (text, HTML in Jupyter, ``to_pandas()``, ``to_dict()``, and
@@ -821,7 +835,24 @@ def compare(
             f"Scenarios.q0 has {scenarios.q0.shape[1]} coordinates; the robot has "
             f"{len(names)}: {names}"
         )
-    return _run(list(controllers), scenarios, _labels(controllers, labels))
+    stages = len(controllers) * (3 if scenarios.grid is None else 4)
+    names_ = _labels(controllers, labels)
+    with _progress.bar(progress, "compare", total=stages, unit="stage"):
+        return _run(list(controllers), scenarios, names_)
+
+
+def _nominals(
+    controllers: list[Controller],
+    sc: Scenarios,
+    labels: list[str],
+    spans: list[tuple[float, float, str]],
+) -> list[_NominalColumns]:
+    out = []
+    for label, c, span in zip(labels, controllers, spans, strict=True):
+        _progress.note(f"{label}: nominal runs")
+        out.append(_nominal(c, sc, span[0]))
+        _progress.advance()
+    return out
 
 
 def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Comparison:
@@ -829,7 +860,7 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
         spans = [(sc.t_final, math.nan, f"fixed, {sc.t_final:g} s") for _ in controllers]
     else:
         spans = [horizon(c, sc.q0, sc.tolerance, sc.t_final, sc.max_t_final) for c in controllers]
-    nominals = [_nominal(c, sc, span[0]) for c, span in zip(controllers, spans, strict=True)]
+    nominals = _nominals(controllers, sc, labels, spans)
     limit = None
     if sc.saturation is not None:
         peaks = np.array([n["peak_torque"] for n in nominals], dtype=float)
