@@ -8,9 +8,18 @@
         [--domain J=LO:HI ...] [--objective decay|region] [--samples N] [--seed S] [--json]
     pidpbc simulate URDF --actuated J [J ...] --gains ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. \\
         --q-star Q [Q ...] (or: --q-star nearest [--near Q ...]) --q0 Q [Q ...] --t-final T \\
-        --out DIR [--tol RTOL] [--equilibrium-tol RTOL]
+        --out DIR [--tol RTOL] [--equilibrium-tol RTOL] [--json]
     pidpbc equilibria URDF [--actuated J ...] [--q-a Q ...] [--near Q ...] [--json]
     pidpbc demo [--out DIR]
+    pidpbc --version
+
+``python -m pidpbc_pin`` is the same command. Every sub-command takes ``-v`` (the library's
+log records of level INFO on stderr, ``-vv`` DEBUG) and ``-q`` (no progress bar; ``-qq``
+errors only): the library logs through ``logging.getLogger("pidpbc_pin")``, and the command
+shows its records as ``pidpbc: LEVEL: message``. Progress bars (tqdm, on stderr) are drawn
+when stderr is a terminal. ``--json`` prints a machine-readable summary on stdout (``tune``:
+the :class:`~pidpbc_pin.TuningResult`; ``simulate``: status, convergence, final error,
+settling time, the files written and the exit status); other text then goes to stderr.
 
 ``--q-star nearest`` is the assignable equilibrium (grad V_u(q_u*) = 0) nearest to q = 0, or to
 the guess ``--near`` (n numbers, or the s unactuated ones with q_a* = 0): ``--near 3.14 0``
@@ -33,6 +42,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import logging
 import math
 import os
 import sys
@@ -44,17 +54,21 @@ from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
 
+from . import __version__
 from .errors import GainError, GainWarning, NotInClassError, PidPbcError, full_precision
 from .errors import UsageError as _Usage
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
+    from tqdm import tqdm
 
     from .controller import Gains
     from .robot import Robot
     from .simulation import Trajectory
 
 __all__ = ["main"]
+
+_log = logging.getLogger("pidpbc_pin.cli")
 
 EXIT_OK, EXIT_NOT_IN_CLASS, EXIT_BAD_INPUT = 0, 1, 2
 #: Exit status of ``simulate`` and ``demo`` when a run did not converge (the value of
@@ -92,8 +106,23 @@ INERTIA_CHECKS = ("error", "warn", "off")
 #: and the final share of the last segment they must hold over
 #: (``pidpbc_pin.simulation.CONVERGENCE_Q_TOL``, ``CONVERGENCE_V_TOL``, ``SETTLE_FRACTION``).
 CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION = 1e-3, 1e-2, 0.1
-#: Width of the progress bar [characters].
-PROGRESS_WIDTH = 30
+#: The progress bar of ``simulate`` and ``demo``: tqdm's, laid out as "label [bar] pct
+#: t = ..." (a simulated time, not a count of items).
+PROGRESS_FORMAT = "{desc} [{bar:30}] {percentage:3.0f}% t = {n:.2f} / {total:g} s"
+#: Logging levels of -v/-q: the sum (-v counts +1, -q -1) indexes this, clamped.
+VERBOSITY_LEVELS = {-2: logging.ERROR, -1: logging.WARNING, 0: logging.WARNING, 1: logging.INFO}
+#: Help of ``--actuated`` (check, tune, simulate, equilibria).
+ACTUATED_HELP = "actuated joints (default: the URDF's <transmission> elements)"
+#: The exit statuses, as ``pidpbc --help`` lists them.
+EXIT_STATUS_HELP = """\
+exit status:
+  0    success (check: in class; simulate, demo: every run converged)
+  1    the answer is no: not in class (check; simulate's robot), no actuation in
+       class (check --all-actuations), no gains meet the conditions (tune), no
+       equilibrium found (equilibria), a run did not converge (simulate, demo)
+  2    bad input (the reason on one line of stderr, no traceback)
+  130  interrupted by Ctrl-C (files already written are complete)
+"""
 #: Longest error message printed on one line of stderr [characters].
 MESSAGE_WIDTH = 300
 
@@ -106,32 +135,74 @@ class _Parser(argparse.ArgumentParser):
 
 # ---------------------------------------------------------------------------- helpers
 class _Progress:
-    """A one-line progress bar on stderr for long simulations (silent when stderr is not a
-    terminal, so that logs and pipes get no carriage-return noise)."""
-
-    #: a bar is drawn and its line not ended (a message after it starts a new line)
-    open_line = False
+    """The progress of a simulation as a tqdm bar on stderr, ``progress(t, t_final)`` of
+    :func:`~pidpbc_pin.simulate`: shown only when ``enabled`` and stderr is a terminal (logs
+    and pipes get no carriage-return noise). Use it as a context manager: the bar's line is
+    ended on the way out, also when Ctrl-C interrupts the run."""
 
     def __init__(self, label: str, enabled: bool) -> None:
         self.label = label
-        self.enabled = enabled and sys.stderr.isatty()
-        self._last = -1
+        self.enabled = enabled and _stderr_is_a_terminal()
+        self._bar: tqdm[None] | None = None
+
+    def __enter__(self) -> _Progress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
 
     def __call__(self, t: float, t_final: float) -> None:
         if not self.enabled:
             return
-        frac = min(max(t / t_final, 0.0), 1.0) if t_final > 0 else 1.0
-        pct = int(100 * frac)
-        if pct == self._last:
-            return
-        self._last = pct
-        width = PROGRESS_WIDTH
-        bar = "#" * int(width * frac) + "-" * (width - int(width * frac))
-        _Progress.open_line = pct != 100  # set first: a Ctrl-C may land right after the write
-        sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% t = {t:6.2f} s")
-        if pct == 100:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(
+                total=t_final, desc=self.label, bar_format=PROGRESS_FORMAT, file=sys.stderr
+            )
+        self._bar.update(min(t, t_final) - self._bar.n)
+
+
+def _stderr_is_a_terminal() -> bool:
+    return bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+
+def _progress(args: argparse.Namespace) -> bool:
+    """``progress=`` of the library's long calls: on, unless -q, when stderr is a terminal."""
+    return not getattr(args, "quiet", 0) and _stderr_is_a_terminal()
+
+
+class _Handler(logging.Handler):
+    """The library's log records on stderr as ``pidpbc: LEVEL: message``, written through
+    tqdm so that a bar being drawn is not torn (and to the stderr of the moment)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        from tqdm import tqdm
+
+        try:
+            text = f"pidpbc: {record.levelname.lower()}: {record.getMessage()}"
+            tqdm.write(text, file=sys.stderr)
+        except Exception:  # noqa: BLE001 - logging's contract: never raise from emit
+            self.handleError(record)
+
+
+@contextlib.contextmanager
+def _logging(args: argparse.Namespace) -> Any:
+    """The "pidpbc_pin" logger at the level of -v/-q while a command runs (WARNING by
+    default; -v INFO, -vv DEBUG; -qq ERROR), its records on stderr; restored after."""
+    level = max(-2, min(2, getattr(args, "verbose", 0) - getattr(args, "quiet", 0)))
+    logger = logging.getLogger("pidpbc_pin")
+    saved = logger.level
+    handler = _Handler()
+    logger.setLevel(VERBOSITY_LEVELS.get(level, logging.DEBUG))
+    logger.addHandler(handler)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(saved)
 
 
 def _load_robot(
@@ -327,7 +398,8 @@ def _one_line(exc: BaseException) -> str:
 
 
 def _warn(message: str) -> None:
-    print(f"pidpbc: warning: {message}", file=sys.stderr)
+    """``pidpbc: warning: message`` on stderr (the log record of the command; -qq hides it)."""
+    _log.warning("%s", message)
 
 
 def _summary(traj: Trajectory) -> str:
@@ -475,28 +547,73 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if isinstance(q_star, str):
-        print(f"{robot.name}: {ctrl.equilibrium_note}")
+        print(f"{robot.name}: {ctrl.equilibrium_note}", file=sys.stderr if args.json else None)
     q0 = ctrl.q_star.copy() if q0_given is None else q0_given
     setpoints = []
     for spec in args.setpoint or []:
         t_s, *rest = spec
         setpoints.append((t_s, _vector(rest, robot.n, "--setpoint q*")))
-    traj = simulate(
-        ctrl,
-        q0,
-        v0,
-        t_final=args.t_final,
-        setpoints=setpoints,
-        control_period=args.control_period,
-        progress=_Progress("simulate", not args.quiet),
-    )
+    with _Progress("simulate", not args.quiet) as progress:
+        traj = simulate(
+            ctrl,
+            q0,
+            v0,
+            t_final=args.t_final,
+            setpoints=setpoints,
+            control_period=args.control_period,
+            progress=progress,
+        )
     files = _write_outputs(traj, out, robot.name, not args.quiet)
+    code = EXIT_OK if traj.converged else EXIT_NOT_CONVERGED
+    if args.json:
+        print(json.dumps(_simulate_json(traj, files, args.t_final, code), indent=2))
+        return code
     print(f"{robot.name}: {_summary(traj)}")
     if traj.message:
         print(traj.message)
     for f in files:
         print(f"wrote {f}")
-    return EXIT_OK if traj.converged else EXIT_NOT_CONVERGED
+    return code
+
+
+def _simulate_json(
+    traj: Trajectory, files: Sequence[Path], t_final: float, code: int
+) -> dict[str, Any]:
+    """``simulate --json``: the run's outcome as the two summary lines give it, and the
+    files written (JSON numbers; NaN and infinities as null)."""
+    from .reports import jsonable
+
+    conv = traj.convergence()
+    names = traj.coordinate_names
+    return jsonable(
+        {
+            "command": "simulate",
+            "robot": traj.robot_name,
+            "coordinate_names": list(names),
+            "status": traj.status,
+            "success": traj.success,
+            "message": traj.message,
+            "converged": bool(traj.converged),
+            "convergence": {
+                "converged": conv.converged,
+                "reason": conv.reason,
+                "final_error": conv.final_error,
+                "final_velocity": conv.final_velocity,
+                "q_tol": conv.q_tol,
+                "v_tol": conv.v_tol,
+                "window": conv.window,
+                "settled_at": conv.settled_at,
+            },
+            "t_final": t_final,
+            "t_end": traj.t_end,
+            "q_star": traj.q_star[-1],
+            "final_error": dict(zip(names, traj.final_error().tolist(), strict=True)),
+            "settling_time": traj.segments()[-1].settling_time(reference="peak"),
+            "settling_time_definition": "2 % of the peak error, last set point [s]",
+            "files": [str(f) for f in files],
+            "exit_status": code,
+        }
+    )
 
 
 def _cmd_equilibria(args: argparse.Namespace) -> int:
@@ -549,7 +666,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             "without cancellation of V_a (Prop. 4)" if not cancel else "with cancellation (Prop. 3)"
         )
         t0 = time.perf_counter()
-        traj = sc.simulate(ctrl, progress=_Progress(f"simulate {stem}", not args.quiet))
+        with _Progress(f"simulate {stem}", not args.quiet) as progress:
+            traj = sc.simulate(ctrl, progress=progress)
         wall = time.perf_counter() - t0
         print(f"\n-- {label}: {traj.status} (wall time {wall:.2f} s)")
         seg = traj.segments()
@@ -581,8 +699,16 @@ def build_parser() -> argparse.ArgumentParser:
     ``equilibria``, ``demo``)."""
     p = _Parser(
         prog="pidpbc",
-        description="PID passivity-based control of underactuated robots "
+        description="PID passivity-based control of underactuated robots\n"
         "(Romero, Donaire, Ortega 2018) on any URDF.",
+        epilog=EXIT_STATUS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--version",
+        action="version",
+        version=f"%(prog)s {__version__}",
+        help="print the version of pidpbc_pin and exit",
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for add in (_add_check, _add_tune, _add_simulate, _add_equilibria, _add_demo):
@@ -608,12 +734,7 @@ def _add_check(sub: Any) -> None:
     """``pidpbc check``: the class check A1-A4, A6, A8, A9 (or every actuation)."""
     c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF")
     _add_urdf(c)
-    c.add_argument(
-        "--actuated",
-        nargs="+",
-        metavar="J",
-        help="actuated joints (default: the URDF's <transmission> elements)",
-    )
+    c.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
     c.add_argument(
         "--samples",
         type=int,
@@ -644,6 +765,7 @@ def _add_check(sub: Any) -> None:
         help="with --all-actuations: largest number of actuated joints (n - 1)",
     )
     _add_inertia_check(c)
+    _add_verbosity(c)
     c.set_defaults(func=_cmd_check)
 
 
@@ -651,7 +773,7 @@ def _add_tune(sub: Any) -> None:
     """``pidpbc tune``: gains meeting A5 and A7 on a domain, best decay rate or region."""
     t = sub.add_parser("tune", help="tune PID-PBC gains (A5, A7 on a domain, max decay rate)")
     _add_urdf(t)
-    t.add_argument("--actuated", nargs="+", metavar="J")
+    t.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
     t.add_argument(
         "--q-star",
         nargs="+",
@@ -694,6 +816,7 @@ def _add_tune(sub: Any) -> None:
     )
     t.add_argument("--json", action="store_true", help="print the result as JSON")
     _add_inertia_check(t)
+    _add_verbosity(t)
     t.set_defaults(func=_cmd_tune)
 
 
@@ -727,8 +850,13 @@ def _add_simulate(sub: Any) -> None:
         "class; 2 bad input; 130 interrupted. The files are written in every case.",
     )
     _add_urdf(s)
-    s.add_argument("--actuated", nargs="+", metavar="J")
-    s.add_argument("--gains", required=True, help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=..")
+    s.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
+    s.add_argument(
+        "--gains",
+        required=True,
+        help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. (ke, ka, ku required; KP and KI "
+        "default to 1, KD to 0; 'pidpbc tune' prints such a line)",
+    )
     s.add_argument(
         "--q-star",
         nargs="+",
@@ -775,15 +903,41 @@ def _add_simulate(sub: Any) -> None:
         metavar=("A", "B"),
         help="filtered derivative of eq. (17) [appdif] with constants a, b [1/s]",
     )
-    s.add_argument("--control-period", type=float, help="sampled-data control period [s]")
+    s.add_argument(
+        "--control-period",
+        type=float,
+        metavar="DT",
+        help="sampled-data control period [s] (default: continuous control)",
+    )
     s.add_argument("--out", required=True, help="output directory")
-    _add_quiet(s)
+    s.add_argument(
+        "--json",
+        action="store_true",
+        help="print a JSON summary on stdout (status, converged, final error, settling "
+        "time, files written) instead of the text",
+    )
+    _add_verbosity(s)
     _add_inertia_check(s)
     s.set_defaults(func=_cmd_simulate)
 
 
-def _add_quiet(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+def _add_verbosity(parser: argparse.ArgumentParser) -> None:
+    """``-v``/``-q``: the level of the library's log records on stderr (``logging``), and
+    the progress bars (shown on a terminal unless -q)."""
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        action="count",
+        default=0,
+        help="more log records on stderr: -v the steps of the long calls (INFO), -vv all (DEBUG)",
+    )
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        action="count",
+        default=0,
+        help="no progress bar; -qq also no warnings (errors only)",
+    )
 
 
 def _add_equilibria(sub: Any) -> None:
@@ -792,7 +946,7 @@ def _add_equilibria(sub: Any) -> None:
         "equilibria", help="list the assignable equilibria q* and their type (hanging, upright)"
     )
     _add_urdf(e)
-    e.add_argument("--actuated", nargs="+", metavar="J")
+    e.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
     _add_inertia_check(e)
     e.add_argument("--q-a", nargs="+", type=float, metavar="Q", help="q_a* of the list (0)")
     e.add_argument(
@@ -816,6 +970,7 @@ def _add_equilibria(sub: Any) -> None:
         help=f"starts of the multi-start root find ({DEFAULT_STARTS})",
     )
     e.add_argument("--json", action="store_true", help="print the list as JSON")
+    _add_verbosity(e)
     e.set_defaults(func=_cmd_equilibria)
 
 
@@ -834,7 +989,7 @@ def _add_demo(sub: Any) -> None:
         default=DEFAULT_SAMPLES,
         help=f"samples for the checks ({DEFAULT_SAMPLES})",
     )
-    _add_quiet(d)
+    _add_verbosity(d)
     d.set_defaults(func=_cmd_demo)
 
 
@@ -870,8 +1025,7 @@ def _caused_by_interrupt(exc: BaseException) -> bool:
 
 
 def _interrupted() -> int:
-    if _Progress.open_line:  # end the progress bar's line first
-        sys.stderr.write("\n")
+    # a progress bar's line was ended by its context manager on the way out
     print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
     return EXIT_INTERRUPTED
 
@@ -880,7 +1034,8 @@ def _run(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
+        with _logging(args):
+            return int(args.func(args))
     except NotInClassError as exc:
         print(f"pidpbc: not in class: {exc}", file=sys.stderr)
         return EXIT_NOT_IN_CLASS
