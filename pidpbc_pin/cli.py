@@ -500,6 +500,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             samples=args.samples,
             seed=args.seed,
             maxiter=args.maxiter,
+            progress=_progress(args),
         )
     except GainError as exc:
         print(f"pidpbc: no gains: {exc}", file=sys.stderr)

@@ -47,13 +47,14 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .. import validation
+from .. import _progress, validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, domain_text, evidence, evidence_text
 from ._types import Box, DomainLike
 
 if TYPE_CHECKING:
     from ..controller import PIDPBC
+    from ..protocols import SeedLike
     from ..robot import Robot
     from ..simulation import Controller
 
@@ -418,6 +419,7 @@ def _refine_boundary(
     ctrl: PIDPBC, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, face: int
 ) -> np.ndarray:
     """Minimise V_d over one face of the box from a sample on it (L-BFGS-B)."""
+    _progress.advance()
     from scipy.optimize import minimize
 
     i = face // 2
@@ -445,6 +447,7 @@ def _refine_bad(
 ) -> np.ndarray:
     """Minimise V_d over the set where ``which`` (A5 or A7) fails, from a sample in it
     (SLSQP); returns q0 when the minimiser leaves the set (by more than 1e-9)."""
+    _progress.advance()
     from scipy.optimize import minimize
 
     ctrl = lev.ctrl
@@ -732,6 +735,7 @@ def _refine_rate(
     V: Callable[[np.ndarray], float], rate: Callable[[np.ndarray], float], e0: np.ndarray
 ) -> np.ndarray:
     """The state of smallest V where dV/dt >= 0, from e0 (SLSQP); e0 if it fails."""
+    _progress.advance()
     from scipy.optimize import minimize
 
     try:
@@ -749,12 +753,14 @@ def _refine_rate(
 
 
 # ---------------------------------------------------------------------------- entry point
+@_progress.reports_progress("region_of_attraction", "minimisation")
 def region_of_attraction(
     ctrl: Controller,
     domain: DomainLike = None,
     samples: int = 2048,
-    seed: int = 0,
+    seed: SeedLike = 0,
     *,
+    progress: bool = False,
     det_margin: float = DET_MARGIN,
     refine: bool = True,
 ) -> RegionEstimate:
@@ -788,7 +794,10 @@ def region_of_attraction(
             It must contain q*.
         samples: interior samples (seeded, uniform in the box); a quarter as many more are
             drawn on its faces.
-        seed: seed of the samples.
+        seed: seed of the samples: an int, a ``numpy.random.Generator`` (drawn from once)
+            or a ``numpy.random.SeedSequence``; the result records the int used.
+        progress: a tqdm bar on stderr counting the local minimisations that lower the
+            level (the slow steps).
         det_margin: floor of det K(q_u)/det K(q_u*) (PID-PBC only), in (0, 1).
         refine: lower the binding samples' level by local minimisation (recommended).
 

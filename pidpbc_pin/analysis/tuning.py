@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .. import validation
+from .. import _progress, validation
 from ..errors import ConfigurationError, GainError, PidPbcError
 from ..reports import Result, domain_text, evidence
 from ._types import DomainLike
@@ -42,6 +42,7 @@ from .region import DET_MARGIN, RegionEstimate, _Bank, _boundary_samples
 if TYPE_CHECKING:
     from ..assumptions import AssumptionReport
     from ..controller import PIDPBC, GainReport, Gains
+    from ..protocols import SeedLike
     from ..robot import Robot
     from ..simulation import Controller
 
@@ -469,6 +470,7 @@ class _Objective:
         if key in self._cache:
             return self._cache[key]
         self.evaluations += 1
+        _progress.advance()
         val = self._evaluate(np.asarray(x, dtype=float))
         self._cache[key] = val
         return val
@@ -691,6 +693,7 @@ def _check_options(
             raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
 
 
+@_progress.reports_progress("tune_gains", "evaluation")
 def tune_gains(
     robot: Robot,
     q_star: ArrayLike | str,
@@ -698,8 +701,9 @@ def tune_gains(
     objective: str | Mapping[str, float] = "decay",
     cancel_potential: bool = True,
     samples: int = 256,
-    seed: int = 0,
+    seed: SeedLike = 0,
     *,
+    progress: bool = False,
     diagonal: bool = False,
     lemma1: bool | Literal["auto"] = "auto",
     det_margin: float = DET_MARGIN,
@@ -751,7 +755,9 @@ def tune_gains(
             :func:`~pidpbc_pin.check_assumptions`; ``None``: the robot's default domain).
         objective: ``"decay"``, ``"region"`` or a mapping of weights (above).
         cancel_potential: the variant of Prop. 3 (True) or Prop. 4 (False, needs A8).
-        samples, seed: of the gain conditions.
+        samples, seed: of the gain conditions (``seed``: an int, a ``numpy.random.Generator``,
+            drawn from once, or a ``numpy.random.SeedSequence``; the result records the int).
+        progress: a tqdm bar on stderr counting the objective evaluations.
         diagonal: diagonal K_P, K_I, K_D (m > 1) instead of scalars.
         lemma1: ``"auto"``, ``True`` (required; GainError when impossible), ``False``.
         det_margin: floor of det K(q_u)/det K(q_u*), in (0, 1).
@@ -926,6 +932,7 @@ class _Mix:
 
         p = self.obj.p
         self.evaluations += 1
+        _progress.advance()
         try:
             g = self.obj.gains(x)
             if _violation(_margins(p, g)) > 0.0:
