@@ -109,6 +109,8 @@ CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION = 1e-3, 1e-2, 0.1
 #: The progress bar of ``simulate`` and ``demo``: tqdm's, laid out as "label [bar] pct
 #: t = ..." (a simulated time, not a count of items).
 PROGRESS_FORMAT = "{desc} [{bar:30}] {percentage:3.0f}% t = {n:.2f} / {total:g} s"
+#: (columns, rows) of the progress bar's terminal when it reports none.
+TERMINAL_SIZE = (80, 24)
 #: Logging levels of -v/-q: the sum (-v counts +1, -q -1) indexes this, clamped.
 VERBOSITY_LEVELS = {-2: logging.ERROR, -1: logging.WARNING, 0: logging.WARNING, 1: logging.INFO}
 #: Help of ``--actuated`` (check, tune, simulate, equilibria).
@@ -160,13 +162,28 @@ class _Progress:
             from tqdm import tqdm
 
             self._bar = tqdm(
-                total=t_final, desc=self.label, bar_format=PROGRESS_FORMAT, file=sys.stderr
+                total=t_final,
+                desc=self.label,
+                bar_format=PROGRESS_FORMAT,
+                file=sys.stderr,
+                **_terminal_size(),
             )
         self._bar.update(min(t, t_final) - self._bar.n)
 
 
 def _stderr_is_a_terminal() -> bool:
     return bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+
+def _terminal_size() -> dict[str, int]:
+    """``ncols`` and ``nrows`` of tqdm: the size of the terminal on stderr, each replaced by
+    :data:`TERMINAL_SIZE`'s when it reports 0 (a new pseudo-terminal is 0 x 0, where tqdm
+    would trim the bar to nothing and hide it as out of the screen)."""
+    try:
+        columns, rows = os.get_terminal_size(sys.stderr.fileno())
+    except (AttributeError, OSError, ValueError):
+        columns, rows = 0, 0
+    return {"ncols": columns or TERMINAL_SIZE[0], "nrows": rows or TERMINAL_SIZE[1]}
 
 
 def _progress(args: argparse.Namespace) -> bool:
@@ -910,16 +927,21 @@ def _add_simulate(sub: Any) -> None:
         metavar="DT",
         help="sampled-data control period [s] (default: continuous control)",
     )
-    s.add_argument("--out", required=True, help="output directory")
-    s.add_argument(
+    _add_simulate_outputs(s)
+    _add_verbosity(s)
+    _add_inertia_check(s)
+    s.set_defaults(func=_cmd_simulate)
+
+
+def _add_simulate_outputs(parser: argparse.ArgumentParser) -> None:
+    """``simulate --out`` and ``--json``: where the files go, what stdout says."""
+    parser.add_argument("--out", required=True, help="output directory")
+    parser.add_argument(
         "--json",
         action="store_true",
         help="print a JSON summary on stdout (status, converged, final error, settling "
         "time, files written) instead of the text",
     )
-    _add_verbosity(s)
-    _add_inertia_check(s)
-    s.set_defaults(func=_cmd_simulate)
 
 
 def _add_verbosity(parser: argparse.ArgumentParser) -> None:
