@@ -48,7 +48,7 @@ import os
 import sys
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
@@ -111,8 +111,15 @@ CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION = 1e-3, 1e-2, 0.1
 PROGRESS_FORMAT = "{desc} [{bar:30}] {percentage:3.0f}% t = {n:.2f} / {total:g} s"
 #: (columns, rows) of the progress bar's terminal when it reports none.
 TERMINAL_SIZE = (80, 24)
-#: Logging levels of -v/-q: the sum (-v counts +1, -q -1) indexes this, clamped.
-VERBOSITY_LEVELS = {-2: logging.ERROR, -1: logging.WARNING, 0: logging.WARNING, 1: logging.INFO}
+#: Logging levels of -v/-q: the count of -v minus the count of -q, clamped to [-2, 2],
+#: indexes this.
+VERBOSITY_LEVELS = {
+    -2: logging.ERROR,
+    -1: logging.WARNING,
+    0: logging.WARNING,
+    1: logging.INFO,
+    2: logging.DEBUG,
+}
 #: Help of ``--actuated`` (check, tune, simulate, equilibria).
 ACTUATED_HELP = "actuated joints (default: the URDF's <transmission> elements)"
 #: The exit statuses, as ``pidpbc --help`` lists them.
@@ -206,14 +213,14 @@ class _Handler(logging.Handler):
 
 
 @contextlib.contextmanager
-def _logging(args: argparse.Namespace) -> Any:
+def _logging(args: argparse.Namespace) -> Iterator[None]:
     """The "pidpbc_pin" logger at the level of -v/-q while a command runs (WARNING by
     default; -v INFO, -vv DEBUG; -qq ERROR), its records on stderr; restored after."""
     level = max(-2, min(2, getattr(args, "verbose", 0) - getattr(args, "quiet", 0)))
     logger = logging.getLogger("pidpbc_pin")
     saved = logger.level
     handler = _Handler()
-    logger.setLevel(VERBOSITY_LEVELS.get(level, logging.DEBUG))
+    logger.setLevel(VERBOSITY_LEVELS[level])
     logger.addHandler(handler)
     try:
         yield
