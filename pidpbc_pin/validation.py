@@ -28,13 +28,13 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MAX_SAMPLES",
-    "SEED_BOUND",
     "domain",
     "flag",
     "number",
     "positive",
     "real",
     "samples",
+    "SEED_BOUND",
     "seed",
     "state_vector",
     "tolerance",
