@@ -49,6 +49,7 @@ fails (up to the tolerance), one that holds on every sample may still fail elsew
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, cast
 
@@ -60,7 +61,7 @@ from .reports import AssumptionResult, CheckReport, domain_text
 from .robot import Robot
 
 if TYPE_CHECKING:
-    from .protocols import ArrayLike, DomainLike, FloatArray, IntArray
+    from .protocols import ArrayLike, DomainLike, FloatArray, IntArray, SeedLike
 
 __all__ = [
     "BISECTION_STEPS",
@@ -75,6 +76,8 @@ __all__ = [
     "energy_scale",
     "length_scale",
 ]
+
+_log = logging.getLogger(__name__)
 
 #: Tolerance of the identities that are exact in floating point when the assumption holds
 #: (A2, A3, A4, A6, A8): the relative residuals are then of the order of the machine
@@ -435,7 +438,7 @@ def _concat(parts: list[_Metrics]) -> _Metrics:
 def check_assumptions(
     robot: Robot,
     samples: int = 256,
-    seed: int | None = 0,
+    seed: SeedLike = 0,
     domain: DomainLike = None,
     tolerance: float | None = None,
 ) -> AssumptionReport:
@@ -498,8 +501,10 @@ def check_assumptions(
     Args:
         robot: the robot.
         samples: number of sampled configurations (>= 1).
-        seed: seed of ``numpy.random.default_rng``; ``None`` draws a fresh seed, recorded
-            in the report.
+        seed: seed of ``numpy.random.default_rng``: an int >= 0, a
+            ``numpy.random.Generator`` (drawn from once) or a ``numpy.random.SeedSequence``;
+            ``None`` draws a fresh seed. The report records the int used
+            (:func:`~pidpbc_pin.validation.seed`): passing it back reproduces the report.
         domain: ``None`` for :meth:`Robot.default_domain`; a box ``(lower, upper)`` of two
             arrays of size n in the order ``robot.coordinate_names`` [rad] or [m]; or a
             dict ``{joint: (lower, upper)}`` overriding the default box for some joints.
@@ -566,7 +571,7 @@ def check_assumptions(
         _a8(met, Q, s, N, tol),
         _a9(robot, met, Q, N, ell, e0),
     ]
-    return AssumptionReport(
+    report = AssumptionReport(
         results=tuple(results),
         samples=samples,
         seed=seed,
@@ -579,6 +584,15 @@ def check_assumptions(
         energy_scale=e0,
         load_notes=tuple(robot.load_notes),
     )
+    _log.debug(
+        "check_assumptions: %r in class: %s (%d samples, seed %d; fails: %s)",
+        robot.name,
+        report.in_class,
+        samples,
+        seed,
+        ", ".join(r.name for r in results if not r.holds) or "none",
+    )
+    return report
 
 
 def _frozen(q: ArrayLike) -> FloatArray:

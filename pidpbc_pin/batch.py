@@ -33,6 +33,7 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 from __future__ import annotations
 
 import inspect
+import logging
 import math
 import os
 import pickle
@@ -49,6 +50,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDic
 
 import numpy as np
 
+from . import _progress, validation
 from .errors import BatchError, BatchInterrupted, ConfigurationError, PidPbcError
 from .reports import Result, Table
 from .robot import Robot
@@ -59,6 +61,7 @@ if TYPE_CHECKING:
     from dask.distributed import Client
     from numpy.typing import ArrayLike
 
+    from .protocols import SeedLike
     from .simulation import Controller
 
 __all__ = [
@@ -69,6 +72,8 @@ __all__ = [
     "RunSummary",
     "simulate_many",
 ]
+
+_log = logging.getLogger(__name__)
 
 #: Possible values of a run's status: those of :data:`pidpbc_pin.simulation.STATUSES`,
 #: ``"error"`` for a run that raised before or while running (its message says why), and
@@ -822,9 +827,25 @@ def _simulate_keywords() -> set[str] | None:
 
 def _spawn_seeds(seed: int, N: int) -> list[int]:
     """N independent seeds derived from one (NumPy's SeedSequence spawning)."""
-    if seed < 0:
-        raise ConfigurationError(f"seeds must be an integer >= 0 or one per run, got {seed!r}")
+    seed = validation.seed(seed, "seeds")
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(seed).spawn(N)]
+
+
+def _is_one_seed(value: object) -> bool:
+    """``seeds=`` as one seed for the whole batch (spawned N times), not one per run."""
+    return isinstance(value, (int, np.integer, np.random.Generator, np.random.SeedSequence))
+
+
+def _resolve_seeds(common: Keywords, extras: list[Keywords]) -> None:
+    """Every ``seed`` of the batch as the integer it stands for, here in the caller's
+    process and in input order (:func:`~pidpbc_pin.validation.seed`): a Generator is drawn
+    from once per run that names it, so the runs do not depend on which worker gets a copy
+    of it, and a bad seed is refused before any run starts."""
+    if common.get("seed") is not None:
+        common["seed"] = validation.seed(common["seed"])
+    for i, extra in enumerate(extras):
+        if extra.get("seed") is not None:
+            extra["seed"] = validation.seed(extra["seed"], f"the seed of run {i}")
 
 
 @dataclass
@@ -875,7 +896,7 @@ def _plan(
             )
         if key in common:
             raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
-        if arg == "seeds" and isinstance(value, (int, np.integer)):
+        if arg == "seeds" and _is_one_seed(value):
             continue  # spawned once N is known
         lists[arg] = _per_run_list(value, arg)
     if options is not None:
@@ -896,9 +917,10 @@ def _plan(
         if extra.get("plant") is robot:
             extra["plant"] = None
     seeds = per_run.get("seeds")
-    if isinstance(seeds, (int, np.integer)):
-        for i, seed in enumerate(_spawn_seeds(int(seeds), N)):
+    if _is_one_seed(seeds):
+        for i, seed in enumerate(_spawn_seeds(cast(int, seeds), N)):
             extras[i]["seed"] = seed
+    _resolve_seeds(common, extras)
     _own_plant_travels_with_the_controller(robot, common, extras)
     return _Plan(
         np.broadcast_to(q, (N, n)).copy(),
@@ -1046,11 +1068,9 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> _Bar | None:
     batch has more than one task."""
     if show is None:
         show = tasks > 1 and bool(getattr(sys.stderr, "isatty", lambda: False)())
-    if not show:
+    if not validation.flag("progress", show):
         return None
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, unit="run", desc="simulate_many", leave=True)
+    return _progress.make_bar("simulate_many", total, "run")
 
 
 def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _Bar | None) -> None:
@@ -1232,13 +1252,13 @@ def simulate_many(
     *,
     plants: Sequence[Robot] | None = None,
     disturbances: Sequence[Disturbance] | None = None,
-    seeds: int | Sequence[int | None] | None = None,
+    seeds: SeedLike | Sequence[SeedLike] = None,
     options: Sequence[Mapping[str, Any]] | None = None,
     n_jobs: int = -1,
     backend: Backend = None,
     chunk_size: int | None = None,
     keep_trajectories: bool = False,
-    progress: bool | None = None,
+    progress: bool | None = False,
     settling: Mapping[str, object] | None = None,
     on_error: str = "raise",
     **kwargs: Any,
@@ -1268,8 +1288,12 @@ def simulate_many(
         plants: per-run plants, one :class:`~pidpbc_pin.Robot` per run (``simulate(...,
             plant=)``: the motion of run i comes from ``plants[i]``).
         disturbances: per-run ``simulate(..., disturbance=)`` values.
-        seeds: per-run ``simulate(..., seed=)`` values, or one int from which N independent
-            seeds are spawned (``numpy.random.SeedSequence(seeds).spawn(N)``).
+        seeds: per-run ``simulate(..., seed=)`` values, or one seed (an int, a
+            ``numpy.random.Generator`` or a ``numpy.random.SeedSequence``) from which N
+            independent seeds are spawned (``numpy.random.SeedSequence(s).spawn(N)``, s the
+            integer it stands for: :func:`~pidpbc_pin.validation.seed`; a Generator is drawn
+            from once per call). Every seed, common or per run, is resolved to its integer
+            in this process, in input order, before the runs start.
         options: per-run dicts of further ``simulate`` keywords (e.g. ``{"z1_0": ...}``,
             ``{"setpoints": [...]}``), over the common ones.
         n_jobs: joblib worker processes: -1 all cores, -k all but k - 1, 1 serial in this
@@ -1282,8 +1306,9 @@ def simulate_many(
             runs.
         keep_trajectories: also return every :class:`~pidpbc_pin.Trajectory` (memory grows
             with N x samples); by default workers return only the summary rows.
-        progress: a tqdm progress bar: True, False, or None (shown when stderr is a terminal
-            and the batch has more than one task).
+        progress: a tqdm progress bar counting the runs on stderr: True, False (the
+            default), or None (shown when stderr is a terminal and the batch has more than
+            one task).
         settling: keywords of :meth:`~pidpbc_pin.Trajectory.settling_time` for the
             settling-time column (default ``{"band": 0.02}``).
         on_error: what a failure of the batch itself does (a worker process that dies, a
@@ -1394,7 +1419,17 @@ def simulate_many(
     finally:
         if bar is not None:
             bar.close()
-    return table()
+    result = table()
+    _log.info(
+        "simulate_many: %d runs on %s (%d workers, %d runs a task) in %.2f s: %s",
+        plan.N,
+        kind,
+        workers,
+        size,
+        time.perf_counter() - t0,
+        result.counts(),
+    )
+    return result
 
 
 def _with_missing(
