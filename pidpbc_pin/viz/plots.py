@@ -16,6 +16,17 @@ registered in pyplot's global figure list, no GUI backend is needed (rendering u
 ``plt.show()`` is never called. In a Jupyter notebook the figure shows once when it is the
 value of a cell.
 
+Each also draws on axes of the caller's own figure: ``axes=`` (a sequence, or an array as
+``plt.subplots`` returns, of as many :class:`matplotlib.axes.Axes` as the plot has panels,
+in the order its docstring gives) for the multi-panel plots, ``ax=`` for the one-panel
+:func:`plot_lyapunov` and :func:`plot_basin`. Nothing else of that figure is touched (no
+layout engine, no figure legend, no title unless ``title=`` is given); the function then
+returns the figure holding those axes::
+
+    fig, (a, b) = plt.subplots(1, 2)
+    plot_lyapunov(traj, ax=a)
+    plot_sweep([traj1, traj2], quantity="lyapunov", axes=[b])
+
 A trajectory is any object with the fields of :class:`pidpbc_pin.simulation.Trajectory`:
 ``t (N,)``, ``q, v (N, n)``, ``u, tau (N, m)``, ``K (N, m, m)``, ``det_K (N,)``, ``H_d, U
 (N,)``, ``q_star (N, n)`` and ``coordinate_names``; the joint kinds (revolute or prismatic,
@@ -73,6 +84,51 @@ def _subfigures(fig: Figure, ncol: int) -> list[SubFigure]:
     """``ncol`` side-by-side sub-figures of ``fig``."""
     subs = fig.subfigures(1, ncol)
     return list(subs) if isinstance(subs, np.ndarray) else [subs]
+
+
+def _panels(
+    axes: object, count: int, what: str, size: tuple[float, float]
+) -> tuple[Figure, list[Axes], bool]:
+    """The root Figure, ``count`` Axes to draw on and whether the Figure is this module's.
+
+    With ``axes=None`` a new Figure of ``size`` [inches] holds ``count`` stacked Axes sharing
+    t. Otherwise ``axes`` (an Axes when ``count == 1``, a sequence or an array of Axes, read
+    in C order) must hold exactly ``count`` distinct matplotlib Axes.
+    """
+    if axes is None:
+        fig = _figure(*size)
+        return fig, list(fig.subplots(count, 1, sharex=True, squeeze=False)[:, 0]), True
+    from matplotlib.axes import Axes
+
+    if isinstance(axes, Axes):
+        given: list[object] = [axes]
+    elif isinstance(axes, np.ndarray):
+        given = list(axes.ravel())
+    elif isinstance(axes, Sequence) and not isinstance(axes, (str, bytes)):
+        given = list(axes)
+    else:
+        raise ConfigurationError(
+            f"{what}: axes must be a sequence of {count} matplotlib Axes, got "
+            f"{type(axes).__name__} {axes!r:.60}"
+        )
+    if len(given) != count:
+        raise ConfigurationError(
+            f"{what} draws {count} panel{'s' if count != 1 else ''}; axes has {len(given)}"
+        )
+    for k, ax in enumerate(given):
+        if not isinstance(ax, Axes):
+            raise ConfigurationError(
+                f"{what}: axes[{k}] must be a matplotlib Axes, got {type(ax).__name__} {ax!r:.60}"
+            )
+        for j in range(k):
+            if given[j] is ax:
+                raise ConfigurationError(
+                    f"{what}: axes[{k}] is axes[{j}]; each panel needs its own"
+                )
+    out = [ax for ax in given if isinstance(ax, Axes)]
+    root = out[0].figure.figure  # a SubFigure's figure is its root Figure
+    assert root is not None
+    return root, out, False
 
 
 def _register_notebook_display() -> None:
@@ -316,13 +372,19 @@ def _finish(
     title: str | None,
     fig: FigureBase,
     legend: bool = True,
+    own: bool = True,
 ) -> None:
+    """Grid, t label, legend of a sweep and title. On axes of the caller's figure
+    (``own=False``) the legend goes on ``axes[0]``, not on the figure."""
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.margins(x=0)
     axes[-1].set_xlabel("t [s]")
     if legend and len(items) > 1:
-        _sweep_legend(fig, axes[0], len(items))
+        if own:
+            _sweep_legend(fig, axes[0], len(items))
+        else:
+            _axes_legend(axes[0], len(items))
     if title:
         fig.suptitle(title)
 
@@ -340,11 +402,16 @@ def _sweep_legend(fig: FigureBase, ax: Axes, count: int, below: bool = False) ->
     )
 
 
+def _axes_legend(ax: Axes, count: int) -> None:
+    """One legend entry per trajectory inside ``ax`` (the caller's figure is left alone)."""
+    handles = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
+    ax.legend(handles=handles[:count], fontsize="small")
+
+
 # --------------------------------------------------------------------------- drawers
 def _draw_positions(
-    fig: FigureBase, items: list[_Item], layout: _Layout, angles: str
+    axes: Sequence[Axes], items: list[_Item], layout: _Layout, angles: str
 ) -> list[Axes]:
-    axes = fig.subplots(layout.n, 1, sharex=True, squeeze=False)[:, 0]
     for i, ax in enumerate(axes):
         unit, scale = _position_unit(layout, i, angles)
         for it in items:
@@ -362,9 +429,8 @@ def _draw_positions(
 
 
 def _draw_velocities(
-    fig: FigureBase, items: list[_Item], layout: _Layout, angles: str
+    axes: Sequence[Axes], items: list[_Item], layout: _Layout, angles: str
 ) -> list[Axes]:
-    axes = fig.subplots(layout.n, 1, sharex=True, squeeze=False)[:, 0]
     for i, ax in enumerate(axes):
         unit, scale = _velocity_unit(layout, i, angles)
         for it in items:
@@ -399,10 +465,16 @@ def _has_gain(traj: TrajectoryLike) -> bool:
     return getattr(traj, "K", None) is not None or getattr(traj, "det_K", None) is not None
 
 
-def _draw_input(fig: FigureBase, items: list[_Item], layout: _Layout, show_tau: bool) -> list[Axes]:
-    # A controller other than the PID-PBC records no u and no K: tau alone is drawn.
+def _input_panels(items: list[_Item], layout: _Layout) -> int:
+    """Panels of the input plot: one per actuated coordinate, plus K (or det K) when any
+    trajectory recorded it (a controller other than the PID-PBC records no u and no K)."""
+    return layout.m + int(any(_has_gain(it.traj) for it in items))
+
+
+def _draw_input(
+    axes: Sequence[Axes], items: list[_Item], layout: _Layout, show_tau: bool
+) -> list[Axes]:
     gain = any(_has_gain(it.traj) for it in items)
-    axes = fig.subplots(layout.m + int(gain), 1, sharex=True, squeeze=False)[:, 0]
     for j in range(layout.m):
         ax = axes[j]
         i = layout.s + j
@@ -519,9 +591,8 @@ def _lyapunov_series(traj: TrajectoryLike) -> list[tuple[str, FloatArray, str, s
 
 
 def _draw_lyapunov(
-    fig: FigureBase, items: list[_Item], rtol: float, atol: float, annotate: bool = True
+    ax: Axes, items: list[_Item], rtol: float, atol: float, annotate: bool = True
 ) -> list[Axes]:
-    ax = fig.subplots(1, 1)
     notes = []
     only_v = True
     for it in items:
@@ -586,6 +657,7 @@ def plot_positions(
     angles: str = "rad",
     title: str | None = None,
     robot: Robot | None = None,
+    axes: Sequence[Axes] | NDArray[np.object_] | None = None,
 ) -> Figure:
     """Positions q(t), one axes per coordinate, set points q*(t) dashed (Figs. 3, 6, 9).
 
@@ -595,17 +667,23 @@ def plot_positions(
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
+        axes: the caller's matplotlib Axes to draw on, n of them (one per coordinate, in
+            ``traj.coordinate_names`` order), as a sequence or an array as ``plt.subplots``
+            returns (read in C order); default a new Figure.
 
     Returns:
-        The :class:`matplotlib.figure.Figure`; axes ``i`` holds coordinate ``i`` of
-        ``traj.coordinate_names`` (``q_u`` first): a solid line of q_i [rad] or [m] and a
-        dashed one of q*_i, against t [s].
+        The :class:`matplotlib.figure.Figure` (new, or the root Figure holding ``axes``);
+        axes ``i`` holds coordinate ``i`` of ``traj.coordinate_names`` (``q_u`` first): a
+        solid line of q_i [rad] or [m] and a dashed one of q*_i, against t [s].
+
+    Raises:
+        ConfigurationError: a bad trajectory or unit, or ``axes`` not n distinct Axes.
     """
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
-    fig = _figure(7.0, 1.0 + 1.8 * layout.n)
-    axes = _draw_positions(fig, items, layout, angles)
-    _finish(axes, items, title, fig)
+    fig, axs, own = _panels(axes, layout.n, "plot_positions", (7.0, 1.0 + 1.8 * layout.n))
+    _draw_positions(axs, items, layout, angles)
+    _finish(axs, items, title, fig, own=own)
     return fig
 
 
@@ -615,6 +693,7 @@ def plot_velocities(
     angles: str = "rad",
     title: str | None = None,
     robot: Robot | None = None,
+    axes: Sequence[Axes] | NDArray[np.object_] | None = None,
 ) -> Figure:
     """Velocities qdot(t) [rad/s] or [m/s], one axes per coordinate (Figs. 4, 7, 10).
 
@@ -624,12 +703,20 @@ def plot_velocities(
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
+        axes: the caller's matplotlib Axes to draw on, n of them (one per coordinate), as a
+            sequence or an array (read in C order); default a new Figure.
+
+    Returns:
+        The :class:`matplotlib.figure.Figure` (new, or the root Figure holding ``axes``).
+
+    Raises:
+        ConfigurationError: a bad trajectory or unit, or ``axes`` not n distinct Axes.
     """
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
-    fig = _figure(7.0, 1.0 + 1.8 * layout.n)
-    axes = _draw_velocities(fig, items, layout, angles)
-    _finish(axes, items, title, fig)
+    fig, axs, own = _panels(axes, layout.n, "plot_velocities", (7.0, 1.0 + 1.8 * layout.n))
+    _draw_velocities(axs, items, layout, angles)
+    _finish(axs, items, title, fig, own=own)
     return fig
 
 
@@ -639,12 +726,13 @@ def plot_input(
     show_tau: bool = False,
     title: str | None = None,
     robot: Robot | None = None,
+    axes: Sequence[Axes] | NDArray[np.object_] | None = None,
 ) -> Figure:
     """Input u(t) and the nonlinear gain K(q_u(t)) of eq. (15) [bark0] (Figs. 5, 8, 11).
 
     One axes per actuated coordinate with u_j [N] (prismatic) or [N m] (revolute), then one
     with K(q_u) when m = 1, or det K(q_u) when m > 1 (the well-posedness condition A5 asks
-    that it never vanishes).
+    that it never vanishes). A trajectory without K (e.g. of an LQR) has no gain panel.
 
     Args:
         traj: a :class:`~pidpbc_pin.simulation.Trajectory`.
@@ -653,11 +741,21 @@ def plot_input(
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
+        axes: the caller's matplotlib Axes to draw on: m of them, plus one for K when the
+            trajectory recorded K or det K, as a sequence or an array (read in C order);
+            default a new Figure.
+
+    Returns:
+        The :class:`matplotlib.figure.Figure` (new, or the root Figure holding ``axes``).
+
+    Raises:
+        ConfigurationError: a bad trajectory, or ``axes`` of the wrong count.
     """
     items, layout = _items([traj], None, robot)
-    fig = _figure(7.0, 1.0 + 1.8 * (layout.m + 1))
-    axes = _draw_input(fig, items, layout, show_tau)
-    _finish(axes, items, title, fig)
+    count = _input_panels(items, layout)
+    fig, axs, own = _panels(axes, count, "plot_input", (7.0, 1.0 + 1.8 * (layout.m + 1)))
+    _draw_input(axs, items, layout, show_tau)
+    _finish(axs, items, title, fig, own=own)
     return fig
 
 
@@ -668,6 +766,7 @@ def plot_lyapunov(
     atol: float = 1e-9,
     title: str | None = None,
     robot: Robot | None = None,
+    ax: Axes | None = None,
 ) -> Figure:
     """H_d(t) and U(t) [J], which the theory says never increase (eqs. (29) [dotu], (30) [uequhd]).
 
@@ -686,6 +785,13 @@ def plot_lyapunov(
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
+        ax: the caller's matplotlib Axes to draw on; default a new Figure.
+
+    Returns:
+        The :class:`matplotlib.figure.Figure` (new, or the root Figure holding ``ax``).
+
+    Raises:
+        ConfigurationError: no Lyapunov-type signal, a bad tolerance, or ``ax`` not Axes.
     """
     from ..validation import number
 
@@ -696,10 +802,25 @@ def plot_lyapunov(
         raise ConfigurationError(
             "the trajectory has neither H_d nor U, and its controller no lyapunov(q, v)"
         )
-    fig = _figure(7.0, 3.6)
-    axes = _draw_lyapunov(fig, items, rtol, atol)
-    _finish(axes, items, title, fig)
+    fig, axs, own = _panels(ax, 1, "plot_lyapunov", (7.0, 3.6))
+    _draw_lyapunov(axs[0], items, rtol, atol)
+    _finish(axs, items, title, fig, own=own)
     return fig
+
+
+def _trajectory_counts(
+    items: list[_Item], layout: _Layout, has_lyap: bool
+) -> tuple[int, int, int, int]:
+    """Panels of the columns of :func:`plot_trajectory`: positions, velocities, input, H_d."""
+    return layout.n, layout.n, _input_panels(items, layout), int(has_lyap)
+
+
+def _split(axs: list[Axes], counts: Sequence[int]) -> list[list[Axes]]:
+    out, k = [], 0
+    for c in counts:
+        out.append(axs[k : k + c])
+        k += c
+    return out
 
 
 def plot_trajectory(
@@ -710,6 +831,7 @@ def plot_trajectory(
     lyapunov: bool = True,
     title: str | None = None,
     robot: Robot | None = None,
+    axes: Sequence[Axes] | NDArray[np.object_] | None = None,
 ) -> Figure:
     """Everything in one figure: positions, velocities, input and K, and H_d, U.
 
@@ -718,28 +840,59 @@ def plot_trajectory(
         angles: unit of revolute coordinates, ``"rad"`` or ``"deg"``.
         show_tau: also draw tau beside u.
         lyapunov: add the column of :func:`plot_lyapunov` (when the trajectory has H_d or U).
-        title: figure title; defaults to the robot name.
+        title: figure title; defaults to the robot name (on a new Figure only).
         robot: the Robot, for units, when the trajectory has no ``controller``.
+        axes: the caller's matplotlib Axes to draw on, in the order n positions, n
+            velocities, the panels of :func:`plot_input` (m, plus one for K when recorded),
+            then one for H_d and U when ``lyapunov`` and the trajectory has them; a sequence
+            or an array (read in C order). Default a new Figure of side-by-side columns.
+
+    Returns:
+        The :class:`matplotlib.figure.Figure` (new, or the root Figure holding ``axes``).
+
+    Raises:
+        ConfigurationError: a bad trajectory or unit, or ``axes`` of the wrong count.
     """
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
     has_lyap = lyapunov and bool(_lyapunov_series(traj))
-    ncol = 4 if has_lyap else 3
-    rows = max(layout.n, layout.m + 1)
-    fig = _figure(4.2 * ncol, 1.0 + 1.7 * rows)
-    subs = _subfigures(fig, ncol)
-    for sub, axes in (
-        (subs[0], _draw_positions(subs[0], items, layout, angles)),
-        (subs[1], _draw_velocities(subs[1], items, layout, angles)),
-        (subs[2], _draw_input(subs[2], items, layout, show_tau)),
-    ):
-        _finish(axes, items, None, sub)
+    counts = _trajectory_counts(items, layout, has_lyap)
+    if axes is not None:
+        fig, axs, _ = _panels(axes, sum(counts), "plot_trajectory", (0.0, 0.0))
+        groups = _split(axs, counts)
+    else:
+        ncol = 4 if has_lyap else 3
+        rows = max(layout.n, layout.m + 1)
+        fig = _figure(4.2 * ncol, 1.0 + 1.7 * rows)
+        subs = _subfigures(fig, ncol)
+        groups = [
+            list(sub.subplots(c, 1, sharex=True, squeeze=False)[:, 0])
+            for sub, c in zip(subs, counts, strict=False)
+        ]
+    own = axes is None
+    _draw_positions(groups[0], items, layout, angles)
+    _draw_velocities(groups[1], items, layout, angles)
+    _draw_input(groups[2], items, layout, show_tau)
     if has_lyap:
-        _finish(_draw_lyapunov(subs[3], items, 1e-6, 1e-9), items, None, subs[3])
-    name = getattr(traj, "robot_name", None)
+        _draw_lyapunov(groups[3][0], items, 1e-6, 1e-9)
+    for group in groups:
+        if group:
+            _finish(group, items, None, group[0].figure or fig, own=own)
+    name = getattr(traj, "robot_name", None) if own else None
     if title or name:
         fig.suptitle(title or str(name))
     return fig
+
+
+def _sweep_counts(quantity: str, items: list[_Item], layout: _Layout) -> list[int]:
+    """Panels of :func:`plot_sweep` by group, in the order drawn."""
+    if quantity == "all":
+        return [layout.n, layout.n, _input_panels(items, layout)]
+    return [
+        {"positions": layout.n, "velocities": layout.n, "lyapunov": 1}.get(
+            quantity, _input_panels(items, layout)
+        )
+    ]
 
 
 def plot_sweep(
@@ -750,6 +903,7 @@ def plot_sweep(
     angles: str = "rad",
     title: str | None = None,
     robot: Robot | None = None,
+    axes: Sequence[Axes] | NDArray[np.object_] | None = None,
 ) -> Figure:
     """Overlay several trajectories, e.g. a gain sweep as in Figs. 3-11 of the paper.
 
@@ -762,10 +916,20 @@ def plot_sweep(
         title: figure title.
         robot: the Robot, for units, when the trajectory has no ``controller`` (e.g. loaded
             from a file); revolute coordinates are then in [rad], prismatic in [m].
+        axes: the caller's matplotlib Axes to draw on, as many as the quantity has panels:
+            n for positions or velocities, those of :func:`plot_input` for the input, one
+            for ``"lyapunov"``, and for ``"all"`` the three groups in that order; a sequence
+            or an array (read in C order). The legend then goes in the first Axes. Default a
+            new Figure.
 
     Returns:
-        One Figure; each axes holds one line per trajectory, in the order given, plus the
-        dashed set point (one black line when every trajectory shares it).
+        One :class:`matplotlib.figure.Figure` (new, or the root Figure holding ``axes``);
+        each axes holds one line per trajectory, in the order given, plus the dashed set
+        point (one black line when every trajectory shares it).
+
+    Raises:
+        ConfigurationError: trajectories of different robots, bad labels, an unknown
+            quantity or unit, or ``axes`` of the wrong count.
     """
     _check_angles(angles)
     if quantity not in (*_QUANTITIES, "all"):
@@ -773,32 +937,45 @@ def plot_sweep(
             f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}"
         )
     items, layout = _items(trajs, labels, robot)
+    counts = _sweep_counts(quantity, items, layout)
+    own = axes is None
     if quantity == "all":
-        rows = max(layout.n, layout.m + 1)
-        fig = _figure(12.6, 1.4 + 1.7 * rows)
-        subs = _subfigures(fig, 3)
-        first = _draw_positions(subs[0], items, layout, angles)
-        _finish(first, items, None, subs[0], legend=False)
-        _finish(_draw_velocities(subs[1], items, layout, angles), items, None, subs[1], False)
-        _finish(_draw_input(subs[2], items, layout, False), items, None, subs[2], False)
-        _sweep_legend(fig, first[0], len(items), below=bool(title))
+        if own:
+            rows = max(layout.n, layout.m + 1)
+            fig = _figure(12.6, 1.4 + 1.7 * rows)
+            groups = [
+                list(sub.subplots(c, 1, sharex=True, squeeze=False)[:, 0])
+                for sub, c in zip(_subfigures(fig, 3), counts, strict=True)
+            ]
+        else:
+            fig, axs, _ = _panels(axes, sum(counts), "plot_sweep", (0.0, 0.0))
+            groups = _split(axs, counts)
+        _draw_positions(groups[0], items, layout, angles)
+        _draw_velocities(groups[1], items, layout, angles)
+        _draw_input(groups[2], items, layout, False)
+        for group in groups:
+            _finish(group, items, None, group[0].figure or fig, legend=False)
+        if own:
+            _sweep_legend(fig, groups[0][0], len(items), below=bool(title))
+        else:
+            _axes_legend(groups[0][0], len(items))
         if title:
             fig.suptitle(title)
         return fig
     rows = {"positions": layout.n, "velocities": layout.n, "input": layout.m + 1}.get(quantity, 2)
-    fig = _figure(7.0, 1.4 + 1.8 * rows)
+    fig, axs, own = _panels(axes, counts[0], "plot_sweep", (7.0, 1.4 + 1.8 * rows))
     if quantity == "positions":
-        axes = _draw_positions(fig, items, layout, angles)
+        _draw_positions(axs, items, layout, angles)
     elif quantity == "velocities":
-        axes = _draw_velocities(fig, items, layout, angles)
+        _draw_velocities(axs, items, layout, angles)
     elif quantity == "input":
-        axes = _draw_input(fig, items, layout, False)
+        _draw_input(axs, items, layout, False)
     else:
-        axes = _draw_lyapunov(fig, items, 1e-6, 1e-9, annotate=False)
-        axes[0].legend(fontsize="small", ncols=2)
-        _finish(axes, items, title, fig, legend=False)
+        _draw_lyapunov(axs[0], items, 1e-6, 1e-9, annotate=False)
+        axs[0].legend(fontsize="small", ncols=2)
+        _finish(axs, items, title, fig, legend=False, own=own)
         return fig
-    _finish(axes, items, title, fig)
+    _finish(axs, items, title, fig, own=own)
     return fig
 
 
