@@ -87,7 +87,7 @@ def _subfigures(fig: Figure, ncol: int) -> list[SubFigure]:
 
 
 def _panels(
-    axes: object, count: int, what: str, size: tuple[float, float]
+    axes: object, count: int, what: str, size: tuple[float, float], arg: str = "axes"
 ) -> tuple[Figure, list[Axes], bool]:
     """The root Figure, ``count`` Axes to draw on and whether the Figure is this module's.
 
@@ -108,22 +108,22 @@ def _panels(
         given = list(axes)
     else:
         raise ConfigurationError(
-            f"{what}: axes must be a sequence of {count} matplotlib Axes, got "
+            f"{what}: {arg} must be {count} matplotlib Axes (a sequence or an array), got "
             f"{type(axes).__name__} {axes!r:.60}"
         )
     if len(given) != count:
         raise ConfigurationError(
-            f"{what} draws {count} panel{'s' if count != 1 else ''}; axes has {len(given)}"
+            f"{what} draws {count} panel{'s' if count != 1 else ''}; {arg} has {len(given)}"
         )
     for k, ax in enumerate(given):
         if not isinstance(ax, Axes):
             raise ConfigurationError(
-                f"{what}: axes[{k}] must be a matplotlib Axes, got {type(ax).__name__} {ax!r:.60}"
+                f"{what}: {arg}[{k}] must be a matplotlib Axes, got {type(ax).__name__} {ax!r:.60}"
             )
         for j in range(k):
             if given[j] is ax:
                 raise ConfigurationError(
-                    f"{what}: axes[{k}] is axes[{j}]; each panel needs its own"
+                    f"{what}: {arg}[{k}] is {arg}[{j}]; each panel needs its own"
                 )
     out = [ax for ax in given if isinstance(ax, Axes)]
     root = out[0].figure.figure  # a SubFigure's figure is its root Figure
@@ -802,7 +802,7 @@ def plot_lyapunov(
         raise ConfigurationError(
             "the trajectory has neither H_d nor U, and its controller no lyapunov(q, v)"
         )
-    fig, axs, own = _panels(ax, 1, "plot_lyapunov", (7.0, 3.6))
+    fig, axs, own = _panels(ax, 1, "plot_lyapunov", (7.0, 3.6), arg="ax")
     _draw_lyapunov(axs[0], items, rtol, atol)
     _finish(axs, items, title, fig, own=own)
     return fig
