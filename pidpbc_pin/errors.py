@@ -6,8 +6,8 @@ type that fits, so callers can catch either:
 - ``ValueError`` for bad input: every class here except the three below
   (:class:`URDFFileNotFound` is a ``FileNotFoundError`` too);
 - ``RuntimeError`` for :class:`SimulationError` (a run that cannot be started or continued);
-- ``ImportError`` for :class:`MeshcatUnavailable` and :class:`ControlUnavailable` (an
-  optional package that is not installed).
+- ``ImportError`` for :class:`MeshcatUnavailable`, :class:`ControlUnavailable` and
+  :class:`ExtraUnavailable` (an optional package that is not installed).
 
 Every warning derives from :class:`PidPbcWarning`, a ``UserWarning``. Subclasses carry
 structured fields and build their own message. The modules that raise them re-export them
@@ -25,6 +25,7 @@ __all__ = [
     "ConfigurationError",
     "ControlUnavailable",
     "EquilibriumError",
+    "ExtraUnavailable",
     "FrameBudgetWarning",
     "GainError",
     "GainWarning",
@@ -308,16 +309,48 @@ class UnstabilisableError(GainError):
 
 
 class ControlUnavailable(PidPbcError, ImportError):
-    """python-control cannot be imported (needed by ``Linearization.to_statespace``)."""
+    """python-control cannot be imported (needed by ``Linearization.to_statespace`` and the
+    ``to_iosystem`` bridges of :mod:`pidpbc_pin.analysis.iosys`).
 
-    def __init__(self, cause: BaseException | None = None) -> None:
+    Attributes:
+        feature: what needed it, e.g. ``"to_statespace()"``.
+    """
+
+    def __init__(
+        self, cause: BaseException | None = None, feature: str = "to_statespace()"
+    ) -> None:
+        self.feature = feature
         msg = (
-            "to_statespace() needs python-control: pip install 'pidpbc_pin[control]' "
+            f"{feature} needs python-control: pip install 'pidpbc_pin[control]' "
             "(or pip install control)"
         )
         if cause is not None:
             msg += f" (import failed: {cause})"
-        super().__init__(msg)
+        super().__init__(msg, name="control")
+
+
+class ExtraUnavailable(PidPbcError, ImportError):
+    """An optional package of an extra of pidpbc_pin cannot be imported, e.g. pandas for
+    ``Trajectory.to_pandas()`` (extra ``pidpbc_pin[pandas]``) or xarray for
+    ``Trajectory.to_xarray()`` (extra ``pidpbc_pin[xarray]``).
+
+    Attributes:
+        package: the module that failed to import, e.g. ``"pandas"``.
+        extra: the extra of pidpbc_pin that installs it.
+        feature: what needed it, e.g. ``"Trajectory.to_pandas()"``.
+    """
+
+    def __init__(
+        self, package: str, extra: str, feature: str, cause: BaseException | None = None
+    ) -> None:
+        self.package, self.extra, self.feature = package, extra, feature
+        msg = (
+            f"{feature} needs {package}: pip install 'pidpbc_pin[{extra}]' "
+            f"(or pip install {package})"
+        )
+        if cause is not None:
+            msg += f" (import failed: {cause})"
+        super().__init__(msg, name=package)
 
 
 # ---------------------------------------------------------------------------- viz, MuJoCo, CLI

@@ -35,6 +35,7 @@ NOT_VALUE_ERRORS = {
     "SimulationError": RuntimeError,
     "MeshcatUnavailable": ImportError,
     "ControlUnavailable": ImportError,
+    "ExtraUnavailable": ImportError,
 }
 
 #: Import names whose distribution ``importlib.metadata`` cannot see (cmeel wheels install

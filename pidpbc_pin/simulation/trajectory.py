@@ -22,9 +22,12 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from ..errors import ConfigurationError
+from ..errors import ConfigurationError, ExtraUnavailable
 
 if TYPE_CHECKING:
+    import pandas as pd
+    import xarray as xr
+
     from ..protocols import FloatArray
     from .protocol import Controller
 
@@ -717,6 +720,206 @@ class Trajectory:
             data = np.column_stack(list(cols.values()))
             for row in data:
                 w.writerow([repr(float(x)) for x in row])
+
+    # ------------------------------------------------------------------ tables
+    #: Signals of :meth:`to_pandas` and :meth:`to_xarray` when none are asked for.
+    TABLE_DEFAULT = ("q", "v", "tau", "z1")
+    #: Every signal :meth:`to_pandas` and :meth:`to_xarray` can hold, in column order.
+    TABLE_SIGNALS = (
+        "q",
+        "v",
+        "qdd",
+        "q_star",
+        "tau",
+        "u",
+        "z1",
+        "z2",
+        "y_d",
+        "tau_command",
+        "disturbance",
+        "K",
+        "det_K",
+        "H_d",
+        "U",
+        "dissipation",
+        "xi",
+    )
+
+    def _table_signals(self, signals: Iterable[str] | str | None) -> list[str]:
+        """The signals asked for, checked: ``None`` the defaults a run has, ``"all"`` every
+        one it has, else the names given (each must be recorded)."""
+        if signals is None:
+            return [s for s in self.TABLE_DEFAULT if getattr(self, s) is not None]
+        if isinstance(signals, str) and signals == "all":
+            return [s for s in self.TABLE_SIGNALS if getattr(self, s) is not None]
+        names = [signals] if isinstance(signals, str) else list(signals)
+        out: list[str] = []
+        for name in names:
+            if not isinstance(name, str) or name not in self.TABLE_SIGNALS:
+                raise ConfigurationError(
+                    f"unknown signal {name!r}; expected 'all' or names of "
+                    + ", ".join(self.TABLE_SIGNALS)
+                )
+            if getattr(self, name) is None:
+                raise ConfigurationError(
+                    f"this trajectory has no {name!r} (its controller or run records none)"
+                )
+            if name not in out:
+                out.append(name)
+        return out
+
+    def _signal_units(self) -> dict[str, list[str]]:
+        """Units of each column of the signals a robot gives a unit: per coordinate for q,
+        q_star, v, qdd, per actuated coordinate for tau, u, tau_command, disturbance, ``J``
+        for H_d, U and the dissipation. From the joint kinds of the controller's robot
+        (``"rad or m"`` and so on when unknown, e.g. after :meth:`load_npz`)."""
+        n, m = self.q.shape[1], self.tau.shape[1]
+        kinds = tuple(getattr(getattr(self.controller, "robot", None), "joint_kinds", ()))
+        if len(kinds) == n:
+            angular = [k in ("revolute", "continuous") for k in kinds]
+            pos = ["rad" if a else "m" for a in angular]
+            vel = [f"{p}/s" for p in pos]
+            acc = [f"{p}/s^2" for p in pos]
+            force = ["N m" if a else "N" for a in angular][n - m :]
+        else:
+            pos, vel, acc = ["rad or m"] * n, ["rad/s or m/s"] * n, ["rad/s^2 or m/s^2"] * n
+            force = ["N m or N"] * m
+        units = {"q": pos, "q_star": pos, "v": vel, "qdd": acc}
+        units.update(dict.fromkeys(("tau", "u", "tau_command", "disturbance"), force))
+        units.update(dict.fromkeys(("H_d", "U", "dissipation"), ["J"]))
+        return units
+
+    def _table_columns(self, signals: list[str]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+        """The columns of ``signals`` named as in :meth:`columns`, and their units."""
+        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q.shape[1]))
+        act = names[len(names) - self.tau.shape[1] :]
+        units = self._signal_units()
+        cols: dict[str, np.ndarray] = {}
+        col_units: dict[str, str] = {}
+        for key in signals:
+            arr = np.asarray(getattr(self, key))
+            if key == "K":
+                for i in range(arr.shape[1]):
+                    for j in range(arr.shape[2]):
+                        cols[f"K[{i},{j}]"] = arr[:, i, j]
+            elif key == "xi":
+                for i in range(arr.shape[1]):
+                    cols[f"xi[{i}]"] = arr[:, i]
+            elif arr.ndim == 2:
+                labels = names if key in ("q", "q_star", "v", "qdd") else act
+                for i, lab in enumerate(labels):
+                    cols[f"{key}[{lab}]"] = arr[:, i]
+                    if key in units:
+                        col_units[f"{key}[{lab}]"] = units[key][i]
+            else:
+                cols[key] = arr
+                if key in units:
+                    col_units[key] = units[key][0]
+        return cols, col_units
+
+    def to_pandas(self, signals: Iterable[str] | str | None = None) -> pd.DataFrame:
+        """The samples as a :class:`pandas.DataFrame`: one row per sample, one column per
+        signal and coordinate.
+
+        The index is the time ``t`` [s], named ``"t [s]"``; at a set-point change it holds
+        the instant twice (left and right limits, see the class docstring). Columns are named
+        as in :meth:`columns` and :meth:`to_csv`: ``q[joint]``, ``v[joint]``, ``tau[joint]``
+        (actuated joints), ``z1[joint]``, ``K[i,j]``, ``H_d``... ``df.attrs["units"]`` maps
+        each column of a physical unit to it (``"rad"`` or ``"m"``, ``"rad/s"``, ``"N m"``
+        or ``"N"``, ``"J"`` for H_d, U and the dissipation; from the robot's joint kinds,
+        ``"rad or m"`` after :meth:`load_npz`); z1, z2, y_d, K and xi have the units the
+        gains give them and no entry. ``df.attrs`` also holds ``robot_name``, ``status``,
+        ``coordinate_names`` and ``actuated`` (the joints of the tau columns).
+
+        Signals that a run evaluates on first access (:data:`LAZY`) are evaluated only when
+        asked for.
+
+        Args:
+            signals: ``None`` for q, v, tau and z1 (z1 when the controller has one, e.g. not
+                the LQR), ``"all"`` for every recorded signal of :attr:`TABLE_SIGNALS`, or a
+                list of their names, e.g. ``["q", "H_d"]``.
+
+        Returns:
+            A new DataFrame (the data are copied).
+
+        Raises:
+            ExtraUnavailable: pandas is not installed (extra ``pidpbc_pin[pandas]``).
+            ConfigurationError: an unknown signal, or one this trajectory did not record.
+        """
+        keys = self._table_signals(signals)
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ExtraUnavailable("pandas", "pandas", "Trajectory.to_pandas()", exc) from exc
+        cols, units = self._table_columns(keys)
+        index = pd.Index(np.array(self.t, dtype=float), name="t [s]")
+        df = pd.DataFrame({k: np.array(v, dtype=float) for k, v in cols.items()}, index=index)
+        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q.shape[1]))
+        df.attrs.update(
+            units=units,
+            robot_name=self.robot_name,
+            status=self.status,
+            coordinate_names=tuple(names),
+            actuated=tuple(names[len(names) - self.tau.shape[1] :]),
+        )
+        return df
+
+    def to_xarray(self, signals: Iterable[str] | str | None = None) -> xr.Dataset:
+        """The samples as an :class:`xarray.Dataset`, one variable per signal.
+
+        Dimensions: ``t`` (the sample times [s], ``attrs["units"] = "s"``), ``coordinate``
+        (``coordinate_names``, for q, v, qdd, q_star), ``actuated`` (the actuated joints,
+        for tau, u, z1, z2, y_d, tau_command, disturbance), ``actuated_j`` (the second index
+        of K) and ``xi_index`` (the controller state). Each variable's ``attrs["units"]`` is
+        its unit when the robot fixes one (``"J"`` for H_d, U and the dissipation; for
+        signals per coordinate the units in coordinate order, comma-separated when they
+        differ, e.g. ``"rad, m"``). The dataset's attrs hold ``robot_name`` and ``status``.
+
+        Args:
+            signals: as for :meth:`to_pandas`.
+
+        Raises:
+            ExtraUnavailable: xarray is not installed (extra ``pidpbc_pin[xarray]``).
+            ConfigurationError: an unknown signal, or one this trajectory did not record.
+        """
+        keys = self._table_signals(signals)
+        try:
+            import xarray as xr
+        except ImportError as exc:
+            raise ExtraUnavailable("xarray", "xarray", "Trajectory.to_xarray()", exc) from exc
+        names = tuple(self.coordinate_names or (f"q{i}" for i in range(self.q.shape[1])))
+        m = self.tau.shape[1]
+        act = names[len(names) - m :]
+        units = self._signal_units()
+
+        def joined(values: Sequence[str]) -> str:
+            return values[0] if len(set(values)) == 1 else ", ".join(values)
+
+        data: dict[str, Any] = {}
+        for key in keys:
+            arr = np.array(getattr(self, key), dtype=float)
+            attrs = {"units": joined(units[key])} if key in units else {}
+            if key in ("q", "q_star", "v", "qdd"):
+                dims: tuple[str, ...] = ("t", "coordinate")
+            elif key == "K":
+                dims = ("t", "actuated", "actuated_j")
+            elif key == "xi":
+                dims = ("t", "xi_index")
+            elif arr.ndim == 2:
+                dims = ("t", "actuated")
+            else:
+                dims = ("t",)
+            data[key] = xr.Variable(dims, arr, attrs=attrs)
+        coords: dict[str, Any] = {
+            "t": xr.Variable(("t",), np.array(self.t, dtype=float), attrs={"units": "s"}),
+            "coordinate": list(names),
+            "actuated": list(act),
+        }
+        if "K" in keys:
+            coords["actuated_j"] = list(act)
+        return xr.Dataset(
+            data, coords=coords, attrs={"robot_name": self.robot_name, "status": self.status}
+        )
 
 
 def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
