@@ -59,10 +59,12 @@ from .errors import (
     PidPbcError,
     full_precision,
 )
+from .iosys import controller_iosystem
 from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR, Robot
 
 if TYPE_CHECKING:
+    from control import NonlinearIOSystem
     from numpy.typing import ArrayLike
 
     from ._diagnostics import SignalBatch
@@ -1501,6 +1503,14 @@ class PIDPBC:
         from ._diagnostics import SignalBatch
 
         return SignalBatch(self, q, v, xi, aux, period)
+
+    def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:
+        """The law as a ``control.NonlinearIOSystem``
+        (:func:`pidpbc_pin.iosys.controller_iosystem`): inputs ``q_<joint>``, ``v_<joint>``;
+        states ``z1_<joint>`` (eq. (11) [pidcon1]; and ``z2_<joint>`` of eq. (17) [appdif]
+        for the filtered derivative); outputs ``tau_<joint>``."""
+        groups = (("z1", self.form == "integrator"), ("z2", self.derivative == "filtered"))
+        return controller_iosystem(self, states=[g for g, on in groups if on], name=name)
 
 
 # ---------------------------------------------------------------------------- gain conditions

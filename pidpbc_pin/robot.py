@@ -44,8 +44,10 @@ import pinocchio as pin
 from . import _meshes, _urdf, validation
 from ._urdf import INERTIA_RTOL
 from .errors import ActuationError, ConfigurationError, MeshNotFoundWarning, URDFError
+from .iosys import robot_iosystem
 
 if TYPE_CHECKING:
+    from control import NonlinearIOSystem
     from numpy.typing import ArrayLike
 
     from .protocols import FloatArray, IntArray
@@ -1377,6 +1379,12 @@ class Robot:
         data = self.data
         spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
         return data.M, data.C, data.g, spring
+
+    def to_iosystem(self, *, damping: bool = True, name: str | None = None) -> NonlinearIOSystem:
+        """The plant of eq. (1) [lagr] as a ``control.NonlinearIOSystem``
+        (:func:`pidpbc_pin.iosys.robot_iosystem`): inputs ``tau_<joint>`` (actuated joints),
+        states and outputs ``q_<joint>`` then ``v_<joint>``."""
+        return robot_iosystem(self, damping=damping, name=name)
 
 
 def _read_only_arrays(state: Mapping[str, object]) -> tuple[str, ...]:

@@ -34,10 +34,13 @@ from numpy.typing import ArrayLike
 
 from .. import _kernels
 from ..errors import ConfigurationError, GainError, UnstabilisableError
+from ..iosys import controller_iosystem
 from ..robot import Robot
 from .linearize import Linearization, linearize
 
 if TYPE_CHECKING:
+    from control import NonlinearIOSystem
+
     from ..protocols import FloatArray
 
 __all__ = ["LQR", "UnstabilisableError", "bryson_weights"]
@@ -417,3 +420,9 @@ class LQR:
         ):
             return None
         return _kernels.pinocchio_field(robot, kernel, pack, many=_kernels.lqr_field_many_compiled)
+
+    def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:
+        """The static feedback as a ``control.NonlinearIOSystem``
+        (:func:`pidpbc_pin.iosys.controller_iosystem`): inputs ``q_<joint>``, ``v_<joint>``,
+        no state, outputs ``tau_<joint>``."""
+        return controller_iosystem(self, name=name)
