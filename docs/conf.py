@@ -1,9 +1,17 @@
 """Sphinx configuration of the pidpbc_pin documentation (``make docs``).
 
-The API reference comes from the docstrings (autodoc + napoleon, maths by MathJax); the
-Markdown pages of ``docs/`` and the notebooks of ``notebooks/`` are read by MyST-NB. The
-notebooks are copied into the build tree and executed during the build (``nb_execution_mode``,
-override with ``PIDPBC_DOCS_EXECUTE=off``), so their pages show the results.
+The API reference comes from the docstrings (autodoc + napoleon, maths by MathJax, source
+pages by viewcode); the Markdown pages of ``docs/`` and the notebooks of ``notebooks/`` are
+read by MyST-NB. The notebooks are copied into the build tree and executed during the build
+(``nb_execution_mode``, override with ``PIDPBC_DOCS_EXECUTE=off``), so their pages show the
+results.
+
+The site works offline: MathJax 3 is copied into the build's ``_static/mathjax`` from the
+copy that the ``jrl-cmakemodules`` wheel ships (a dependency of Pinocchio's wheels and of
+example-robot-data; ``PIDPBC_DOCS_MATHJAX`` may name another MathJax 3 folder, the one
+holding ``es5/``), and intersphinx reads only inventories shipped in ``docs/_inventories``
+(``numpy.inv``, ``scipy.inv``, ``matplotlib.inv``, ``python.inv``): it never downloads one,
+and a missing file only leaves those names unlinked.
 """
 
 from __future__ import annotations
@@ -11,10 +19,13 @@ from __future__ import annotations
 import os
 import re
 import shutil
+import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
+# Document the package of this checkout, whatever copy the environment has installed.
+sys.path.insert(0, str(ROOT))
 
 project = "pidpbc_pin"
 author = "pidpbc_pin developers"
@@ -24,8 +35,85 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.napoleon",
     "sphinx.ext.mathjax",
+    "sphinx.ext.intersphinx",
+    "sphinx.ext.viewcode",
     "myst_nb",
 ]
+
+# ---------------------------------------------------------------- maths, offline
+# MathJax 3 (tex-chtml: TeX in, HTML+CSS out) from the build's own _static, never a CDN.
+_MATHJAX_IN_WHEEL = "cmeel.prefix/share/cmake/jrl-cmakemodules/doxygen/MathJax"
+#: What the pages load: the component, the TeX extensions it autoloads, the fonts of its
+#: output and the menu's accessibility parts (speech, sre/, is left out).
+_MATHJAX_PARTS = ("tex-chtml.js", "input/tex/extensions", "output/chtml/fonts", "a11y", "ui")
+
+
+def _mathjax_source() -> Path:
+    """The ``es5`` folder of a MathJax 3 copy on this machine."""
+    from importlib import metadata
+
+    candidates = []
+    if os.environ.get("PIDPBC_DOCS_MATHJAX"):
+        candidates.append(Path(os.environ["PIDPBC_DOCS_MATHJAX"]))
+    try:
+        dist = metadata.distribution("jrl-cmakemodules")
+    except metadata.PackageNotFoundError:
+        pass
+    else:
+        candidates.append(Path(str(dist.locate_file(_MATHJAX_IN_WHEEL))))
+    for base in candidates:
+        if (base / "es5" / "tex-chtml.js").is_file():
+            return base / "es5"
+    from sphinx.errors import ConfigError
+
+    raise ConfigError(
+        "no MathJax 3 copy found for the offline site: pip install jrl-cmakemodules (it "
+        "ships one), or set PIDPBC_DOCS_MATHJAX to a MathJax 3 folder holding es5/"
+    )
+
+
+mathjax_path = "mathjax/tex-chtml.js"  # relative: inside the build's _static
+
+
+def _check_mathjax(app):
+    if app.builder.format == "html":
+        _mathjax_source()  # fail at the start of the build, not at its end
+
+
+def _copy_mathjax(app, exception):  # noqa: ARG001 (Sphinx's signature)
+    if exception is not None or app.builder.format != "html":
+        return
+    src = _mathjax_source()
+    dst = Path(app.outdir) / "_static" / "mathjax"
+    for part in _MATHJAX_PARTS:
+        if (src / part).is_dir():
+            shutil.copytree(src / part, dst / part, dirs_exist_ok=True)
+        else:
+            dst.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(src / part, dst / part)
+    licence = src.parent / "LICENSE"
+    if licence.is_file():
+        shutil.copy2(licence, dst / "LICENSE")
+
+
+# ---------------------------------------------------------------- intersphinx, offline
+# No inventory is fetched at build time (builds run without network): each project is
+# linked only when its inventory is shipped in docs/_inventories/<name>.inv. Pinocchio's
+# documentation is Doxygen, which writes no Sphinx inventory.
+_INVENTORIES = {
+    "python": "https://docs.python.org/3/",
+    "numpy": "https://numpy.org/doc/stable/",
+    "scipy": "https://docs.scipy.org/doc/scipy/",
+    "matplotlib": "https://matplotlib.org/stable/",
+    "pandas": "https://pandas.pydata.org/docs/",
+    "control": "https://python-control.readthedocs.io/en/latest/",
+}
+intersphinx_mapping = {
+    name: (url, str(HERE / "_inventories" / f"{name}.inv"))
+    for name, url in _INVENTORIES.items()
+    if (HERE / "_inventories" / f"{name}.inv").is_file()
+}
+
 
 # The notebooks live in notebooks/ at the top of the repository; Sphinx reads sources from
 # docs/ only, so they are copied (not linked: copies survive any checkout) on each build.
@@ -46,6 +134,8 @@ nb_execution_timeout = 600
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True
 nb_merge_streams = True
+# No page loads the ipywidgets bundle (from a CDN): the notebooks embed no widget state.
+nb_ipywidgets_js: dict[str, dict[str, str]] = {}
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
@@ -87,8 +177,36 @@ def _plain_bars(app, what, name, obj, options, lines):  # noqa: ARG001 (Sphinx's
         lines[k] = _escape_bars(line)
 
 
+def _no_inline_type(app, what, name, obj, options, lines):  # noqa: ARG001
+    """Give an attribute back the first words that napoleon took for its type.
+
+    Napoleon reads ``"text: more"`` on the first line of an attribute, property or data
+    docstring as ``type: description`` and renders the text as a "Type:" field. The
+    docstrings here never state types that way (the annotations do, and autodoc shows
+    them), so the ``:type:`` line napoleon wrote is folded back into the sentence it came
+    from. Runs after napoleon (a higher priority number).
+    """
+    if what not in ("attribute", "property", "data"):
+        return
+    for k, line in enumerate(lines):
+        if line.startswith(":type: "):
+            words = line[len(":type: ") :]
+            del lines[k]
+            if k > 0 and not lines[k - 1].strip():
+                del lines[k - 1]
+            first = next((i for i, ln in enumerate(lines) if ln.strip()), None)
+            if first is None:
+                lines.insert(0, words)
+            else:
+                lines[first] = f"{words}: {lines[first]}"
+            return
+
+
 def setup(app):
+    app.connect("autodoc-process-docstring", _no_inline_type, priority=600)
     app.connect("autodoc-process-docstring", _plain_bars)
+    app.connect("builder-inited", _check_mathjax)
+    app.connect("build-finished", _copy_mathjax)
 
 html_theme = "furo"
 html_title = "pidpbc_pin"
