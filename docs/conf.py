@@ -208,6 +208,7 @@ def setup(app):
     app.connect("builder-inited", _check_mathjax)
     app.connect("build-finished", _copy_mathjax)
 
+
 html_theme = "furo"
 html_title = "pidpbc_pin"
 html_static_path: list[str] = []
