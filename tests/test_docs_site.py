@@ -150,3 +150,18 @@ def _importable(name: str) -> bool:
     except ImportError:
         return False
     return True
+
+
+def test_ecosystem_page_runs(tmp_path, monkeypatch):
+    pytest.importorskip("pandas")
+    pytest.importorskip("control")
+    text = (DOCS / "ecosystem.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```python\n(.*?)```", text, re.S)
+    assert len(blocks) == 3
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, object] = {}
+    for block in blocks:
+        exec(compile(block, "docs/ecosystem.md", "exec"), namespace)  # noqa: S102
+    assert (tmp_path / "composed.png").stat().st_size > 10_000
+    resp, ref = namespace["resp"], namespace["ref"]
+    assert abs(resp.outputs[:2].T - ref.q).max() < 1e-9, "the page's claim of agreement"
