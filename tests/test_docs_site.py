@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import re
 import runpy
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -165,3 +166,36 @@ def test_ecosystem_page_runs(tmp_path, monkeypatch):
     assert (tmp_path / "composed.png").stat().st_size > 10_000
     resp, ref = namespace["resp"], namespace["ref"]
     assert abs(resp.outputs[:2].T - ref.q).max() < 1e-9, "the page's claim of agreement"
+
+
+@pytest.mark.slow
+@pytest.mark.browser
+def test_maths_render_offline_in_a_browser(site, tmp_path):
+    """Headless Chromium, with no network, typesets the maths of an API page from the file."""
+    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
+    if chromium is None:
+        pytest.skip("headless Chromium not found on PATH (apt-get install chromium)")
+    page = site / "api" / "robot.html"
+    maths = len(re.findall(r"\\\(|\\\[", page.read_text(encoding="utf-8")))
+    assert maths > 10, "the robot page has maths to render"
+    done = subprocess.run(
+        [
+            chromium,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-background-networking",
+            "--proxy-server=127.0.0.1:9",  # any request to the network fails
+            f"--user-data-dir={tmp_path}",
+            "--virtual-time-budget=15000",
+            "--dump-dom",
+            page.as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    dom = done.stdout
+    rendered = dom.count("<mjx-container")
+    assert rendered >= maths, f"{rendered} of {maths} formulas typeset"
+    assert "<mjx-merror" not in dom, "MathJax reported a TeX error"
