@@ -98,7 +98,8 @@ def _copy_mathjax(app, exception):  # noqa: ARG001 (Sphinx's signature)
 
 # ---------------------------------------------------------------- intersphinx, offline
 # No inventory is fetched at build time (builds run without network): each project is
-# linked only when its inventory is shipped in docs/_inventories/<name>.inv. Pinocchio's
+# linked only when its inventory is shipped in docs/_inventories/<name>.inv, which
+# scripts/fetch_inventories.py downloads on a machine with network. Pinocchio's
 # documentation is Doxygen, which writes no Sphinx inventory.
 _INVENTORIES = {
     "python": "https://docs.python.org/3/",
@@ -125,7 +126,7 @@ if _NB_SRC.is_dir():
         shutil.copy2(nb, _NB_DST / nb.name)
 
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
-exclude_patterns = ["_build", "**.ipynb_checkpoints"]
+exclude_patterns = ["_build", "_inventories", "**.ipynb_checkpoints"]
 myst_enable_extensions = ["dollarmath", "amsmath"]
 myst_heading_anchors = 3
 

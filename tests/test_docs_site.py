@@ -199,3 +199,22 @@ def test_maths_render_offline_in_a_browser(site, tmp_path):
     rendered = dom.count("<mjx-container")
     assert rendered >= maths, f"{rendered} of {maths} formulas typeset"
     assert "<mjx-merror" not in dom, "MathJax reported a TeX error"
+
+
+def test_fetch_inventories_writes_checked_files(tmp_path, monkeypatch):
+    """scripts/fetch_inventories.py, with the network replaced by two canned answers."""
+    import io
+    import urllib.request
+
+    fetcher = runpy.run_path(str(ROOT / "scripts" / "fetch_inventories.py"))
+    answers = {
+        "https://numpy.org/doc/stable/objects.inv": b"# Sphinx inventory version 2\n# x",
+        "https://bad.example/objects.inv": b"<html>not found</html>",
+    }
+    monkeypatch.setattr(urllib.request, "urlopen", lambda url, timeout: io.BytesIO(answers[url]))
+    path = fetcher["fetch"]("numpy", "https://numpy.org/doc/stable/", tmp_path)
+    assert path == tmp_path / "numpy.inv" and path.read_bytes() == answers[next(iter(answers))]
+    with pytest.raises(ValueError, match="not a Sphinx inventory"):
+        fetcher["fetch"]("bad", "https://bad.example/", tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["numpy.inv"]
+    assert {"numpy", "scipy", "matplotlib", "python"} <= set(fetcher["projects"]())
