@@ -44,8 +44,16 @@ extensions = [
 # MathJax 3 (tex-chtml: TeX in, HTML+CSS out) from the build's own _static, never a CDN.
 _MATHJAX_IN_WHEEL = "cmeel.prefix/share/cmake/jrl-cmakemodules/doxygen/MathJax"
 #: What the pages load: the component, the TeX extensions it autoloads, the fonts of its
-#: output and the menu's accessibility parts (speech, sre/, is left out).
-_MATHJAX_PARTS = ("tex-chtml.js", "input/tex/extensions", "output/chtml/fonts", "a11y", "ui")
+#: output, the menu and its accessibility parts with the speech rules' language maps (which
+#: MathJax reads from ``[mathjax]/sre/mathmaps``, here, not from the speech engine's CDN).
+_MATHJAX_PARTS = (
+    "tex-chtml.js",
+    "input/tex/extensions",
+    "output/chtml/fonts",
+    "a11y",
+    "ui",
+    "sre/mathmaps",
+)
 
 
 def _mathjax_source() -> Path:
