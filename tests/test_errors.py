@@ -35,6 +35,7 @@ NOT_VALUE_ERRORS = {
     "SimulationError": RuntimeError,
     "MeshcatUnavailable": ImportError,
     "ControlUnavailable": ImportError,
+    "ExtraUnavailable": ImportError,
 }
 
 #: The one exception of the family that is not a PidPbcError: Ctrl-C during a batch stays a
