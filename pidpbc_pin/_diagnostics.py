@@ -8,7 +8,7 @@ calls a sample: ``pin.crba`` and ``pin.computeGeneralizedGravity`` (plus
 ``pin.computeCoriolisMatrix`` when the torque or the acceleration is asked for, and one or two
 ``pin.computePotentialEnergy`` when H_d or U is), each function mapped over the samples and
 its results joined into one array, feeding one compiled call over the samples
-(:mod:`pidpbc_pin._signals_numba`; vectorised NumPy without Numba). The terms the signals
+(:func:`pidpbc_pin.law.evaluate_many`, the law's own code). The terms the signals
 share are computed once: :math:`M`, :math:`X = m_{aa}^{-1} m_{au}`, :math:`M^{-1} G`,
 :math:`y_d`, and the two quadratic forms of the storage functions, from which
 
@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels
+from . import law
 from ._mapped import calls as _calls
 from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
@@ -48,7 +48,7 @@ if TYPE_CHECKING:
     from .controller import PIDPBC
     from .robot import Robot
 
-__all__ = ["SignalBatch", "batch_numpy", "coupling_potentials", "pidpbc_diagnostics"]
+__all__ = ["SignalBatch", "coupling_potentials", "pidpbc_diagnostics"]
 
 #: The diagnostics a :class:`SignalBatch` gives (those of ``Trajectory``).
 NAMES = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
@@ -64,60 +64,6 @@ def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:
     if P.ndim == 2:
         return np.einsum("ni,ij,nj->n", a, P, b)
     return np.einsum("ni,nij,nj->n", a, P, b)
-
-
-def batch_numpy(
-    Mu: np.ndarray,
-    Cp: np.ndarray | None,
-    gp: np.ndarray,
-    spring: np.ndarray,
-    idx: np.ndarray,
-    V: np.ndarray,
-    Z1: np.ndarray,
-    params: np.ndarray,
-    gains: np.ndarray,
-) -> tuple[np.ndarray, ...]:
-    """:func:`pidpbc_pin._signals_numba.batch_signals` in vectorised NumPy (the same outputs,
-    the algorithm of :func:`pidpbc_pin._kernels.torque_exact_numpy`)."""
-    s = int(params[0])
-    cancel = params[1] != 0.0
-    ke, ka, ku = (float(x) for x in params[2:5])
-    KP, KI, KD = gains
-    N, n = V.shape
-    m = n - s
-    M = symmetrize_upper(Mu)[:, idx][:, :, idx]
-    gv = gp[:, idx] + spring
-    m_uu, m_au, m_aa = M[:, :s, :s], M[:, s:, :s], M[:, s:, s:]
-    X = np.linalg.solve(m_aa, m_au)  # (N, m, s)
-    vu, va = V[:, :s], V[:, s:]
-    Xvu = np.einsum("nij,nj->ni", X, vu)
-    yd = (ka - ku) * Xvu + ka * va
-    Gm = np.zeros((n, m))
-    Gm[s:] = np.eye(m)
-    Y = np.linalg.solve(M, np.broadcast_to(Gm, (N, n, m)))
-    K = ke * np.eye(m) + KD @ ((ka - ku) * (X @ Y[:, :s]) + ka * Y[:, s:])
-    detk = np.linalg.det(K) if N else np.empty(0)
-    e = Xvu + va
-    mus = m_uu - np.transpose(m_au, (0, 2, 1)) @ X
-    quad = np.column_stack([0.5 * _quad(vu, mus, vu), 0.5 * _quad(e, m_aa, e)])
-    tau = np.full((N, m), np.nan)
-    acc = np.full((N, n), np.nan)
-    if Cp is not None and N:
-        C = Cp[:, idx][:, :, idx]
-        Cv = np.einsum("nij,nj->ni", C, V)
-        acc = _solve(M, -Cv - gv)
-        r = -Cv - gv
-        if cancel:
-            r[:, s:] += gv[:, s:]
-        qdd0 = _solve(M, r)
-        Mdot = C + np.transpose(C, (0, 2, 1))
-        Xdot = np.linalg.solve(m_aa, Mdot[:, s:, :s] - Mdot[:, s:, s:] @ X)
-        G_qdd0 = (ka - ku) * np.einsum("nij,nj->ni", X, qdd0[:, :s]) + ka * qdd0[:, s:]
-        S = (G_qdd0 + (ka - ku) * np.einsum("nij,nj->ni", Xdot, vu)) @ KD.T
-        tau = _solve(K, -yd @ KP.T - Z1 @ KI.T - S)
-        if cancel:
-            tau = tau + gv[:, s:]
-    return tau, detk, yd, K, Y, acc, gv, quad
 
 
 class SignalBatch:
@@ -198,7 +144,7 @@ class SignalBatch:
         return self._g[:, self.ctrl.robot.velocity_index] + self._spring()
 
     def _kernel(self, with_c: bool, law: bool = False) -> tuple[np.ndarray, ...]:
-        """The compiled loop over the samples (:func:`~pidpbc_pin._signals_numba.batch_signals`),
+        """The compiled loop over the samples (:func:`pidpbc_pin.law.evaluate_many`),
         run once; again only when C is first needed, or the torque at the law's z1 of the
         static form (``law``), where z1 costs a quadrature a sample."""
         out = self._out
@@ -211,15 +157,17 @@ class SignalBatch:
             Z1, self._out_law = self.law_z1(), True
         else:
             Z1, self._out_law = np.zeros((self.N, robot.m)), False
-        params, gains = ctrl.kernel_parameters
-        C = self._C if with_c else None
-        args = (self._M, C, self._g, self._spring(), robot.velocity_index, self.v, Z1)
-        if _kernels.torque_exact_compiled is None:
-            out = batch_numpy(*args, params, gains)  # type: ignore[arg-type]
-        else:
-            from ._signals_numba import batch_signals
-
-            out = batch_signals(*args, params, gains)  # type: ignore[arg-type]
+        N, n, m = self.N, robot.n, robot.m
+        out = (
+            np.empty((N, m)), np.empty(N), np.empty((N, m)), np.empty((N, m, m)),
+            np.empty((N, n, m)), np.empty((N, n)), np.empty((N, n)), np.empty((N, 2)),
+            np.empty((N, m)),
+        )  # fmt: skip
+        C = self._C if with_c else np.zeros((1, n, n))
+        law.load()
+        law.evaluate_many(
+            self._M, C, self._g, self._spring(), self.v, Z1, ctrl.law_parameters, with_c, out
+        )
         self._out, self._out_c = out, with_c
         return out
 
@@ -260,13 +208,15 @@ class SignalBatch:
         if type(ctrl).evaluate is not PIDPBC.evaluate:  # a subclass with its own law
             return _per_sample(ctrl, self.q, self.v, self.xi, m)
         if ctrl.derivative == "filtered":
-            z1 = self.law_z1()
-            out = self._kernel(False)
-            yd, gv = out[2], out[6]
-            z2 = self.xi[:, -m:]
-            u = -(yd @ ctrl.KP.T + z1 @ ctrl.KI.T + (ctrl.filter_a * (yd - z2)) @ ctrl.KD.T)
-            u = u / ctrl.gains.ke
-            return u + gv[:, ctrl.robot.s :] if ctrl.cancel_potential else u
+            self._pinocchio_pass(False)
+            tau, yd = np.empty((self.N, m)), np.empty((self.N, m))
+            z2 = np.ascontiguousarray(self.xi[:, -m:])
+            law.load()
+            law.filtered_many(
+                self._M, self._g, self._spring(), self.v, self.law_z1(), z2,
+                ctrl.law_parameters, tau, yd,
+            )  # fmt: skip
+            return tau
         out = self._kernel(True, law=True)
         tau = out[0].copy()
         floor = SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
@@ -308,7 +258,7 @@ class SignalBatch:
             out["z1"] = z1
         if not names & {"y_d", "K", "det_K", "H_d", "U"}:
             return {k: out[k] for k in names}
-        _, detk, yd, K, _, _, _, quad = self._kernel(False)
+        _, detk, yd, K, _, _, _, quad, _ = self._kernel(False)
         out.update({"y_d": yd.copy(), "K": K.copy(), "det_K": detk.copy()})
         if names & {"H_d", "U"}:
             assert w is not None and z1 is not None

@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Literal, cast
 import numpy as np
 import pinocchio as pin
 
-from . import _equilibrium, _kernels, validation
+from . import _equilibrium, _kernels, law, validation
 from .errors import (
     ConfigurationError,
     EquilibriumError,
@@ -407,9 +407,10 @@ class PIDPBC:
             mat.setflags(write=False)
         self._zero_n = np.zeros(n)
         self._det_floor = SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m
-        self._kparams, self._kgains = _kernels.pack(
-            s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self.KP, self.KI, self.KD
-        )
+        self._P = law.pack(
+            s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self._det_floor,
+            self.filter_a, self.KP, self.KI, self.KD, robot.velocity_index,
+        )  # fmt: skip
 
     def _assign_equilibrium(self, q_star: FloatArray) -> None:
         """Step 3: q* stored, with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature),
@@ -496,9 +497,10 @@ class PIDPBC:
         return self._s_a
 
     @property
-    def kernel_parameters(self) -> tuple[FloatArray, FloatArray]:
-        """(params, gains) packed for the compiled torque kernel (``_kernels.pack``)."""
-        return self._kparams, self._kgains
+    def law_parameters(self) -> FloatArray:
+        """The parameter array of :mod:`pidpbc_pin.law`'s entry points (:func:`law.pack
+        <pidpbc_pin.law.pack>`)."""
+        return self._P
 
     # ------------------------------------------------------------------ basics
     def __repr__(self) -> str:
@@ -613,18 +615,13 @@ class PIDPBC:
         return None if found is None else found[0]
 
     # ------------------------------------------------------------------ dynamic terms
-    def _gamma(self, X: FloatArray) -> FloatArray:
-        return self.gains.output_matrix(X)
-
     def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
-        """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. (13) [yd1]), (m,)."""
-        q = self.robot.check_vector(q)
-        v = self.robot.check_vector(v, "v")
-        X = self.robot.coupling_matrix(q)
-        return self._gamma(X) @ v
+        """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. (13) [yd1]), (m,):
+        :func:`pidpbc_pin.law.output`."""
+        return self.law_terms(q, v, with_c=False)[2][0]
 
     def nonlinear_gain(self, q: ArrayLike) -> FloatArray:
-        """K(q_u) of eq. (15) [bark0], (m, m).
+        """K(q_u) of eq. (15) [bark0], (m, m): :func:`pidpbc_pin.law.drift_and_gain`.
 
         .. math::
 
@@ -633,26 +630,39 @@ class PIDPBC:
 
         computed as :math:`k_e I + K_D \\Gamma M^{-1} G` (the same matrix; both are tested).
         """
-        q = self.robot.check_vector(q)
-        M = self.robot.mass_matrix(q)
-        s = self._s
-        X = np.linalg.solve(M[s:, s:], M[s:, :s])
-        g = self.gains
-        return _kernels.gain_numpy(M, X, s, g.ke, g.ka, g.ku, self.KD)
+        return self.law_terms(q, self._zero_n, with_c=False)[3][0]
 
     def det_gain(self, q: ArrayLike) -> float:
         """det K(q_u): A5 asks it to stay away from 0."""
         return float(np.linalg.det(self.nonlinear_gain(q)))
 
     def derivative_drift(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
-        """S(q, qdot) of eq. (16) [bfS]: the part of K_D dy_d/dt that does not depend on u, (m,)."""
-        q = self.robot.check_vector(q)
-        v = self.robot.check_vector(v, "v")
-        t = self.robot.terms(q, v)
-        g = self.gains
-        return _kernels.drift_numpy(
-            t.M, t.C, t.grad_V, t.coupling, v, self._s, g.ka, g.ku, self.KD, self.cancel_potential
+        """S(q, qdot) of eq. (16) [bfS]: the part of K_D dy_d/dt that does not depend on u, (m,)
+        (:func:`pidpbc_pin.law.drift_and_gain`)."""
+        return self.law_terms(q, v)[8][0]
+
+    def law_terms(
+        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike | None = None, with_c: bool = True
+    ) -> tuple[FloatArray, ...]:
+        """Every term of the law at one state, as stacks of one row:
+        :func:`pidpbc_pin.law.evaluate_many`'s (tau, det K, y_d, K, M^-1 G, a, grad V, quad,
+        S). z1 defaults to 0; without C (``with_c`` false) tau, a and S are NaN."""
+        robot = self.robot
+        q = robot.check_vector(q)
+        v = robot.check_vector(v, "v")
+        z = np.zeros(self._m) if z1 is None else robot.check_vector(np.atleast_1d(z1), "z1", self._m)
+        Mu, C, gp, spring = robot.pinocchio_terms(q, v)
+        n, m = self._n, self._m
+        out = (
+            np.empty((1, m)), np.empty(1), np.empty((1, m)), np.empty((1, m, m)),
+            np.empty((1, n, m)), np.empty((1, n)), np.empty((1, n)), np.empty((1, 2)),
+            np.empty((1, m)),
+        )  # fmt: skip
+        law.load()
+        law.evaluate_many(
+            Mu[None], C[None], gp[None], spring[None], v[None], z[None], self._P, with_c, out
         )
+        return out
 
     def input_u(self, q: ArrayLike, tau: ArrayLike) -> FloatArray:
         """The PID's input signal: u = tau - grad V_a(q_a) (eq. (4) [utau]), or tau (Prop. 4)."""
@@ -692,10 +702,9 @@ class PIDPBC:
         """Eq. appdif: k_e u = -K_P y_d - K_I z1 - K_D a (y_d - z2)."""
         if z2 is None:
             raise ConfigurationError("derivative='filtered' needs the filter state z2")
-        t = self.robot.terms(q, v)
-        yd = self._gamma(t.coupling) @ v
-        u = -(self.KP @ yd + self.KI @ z1 + self.KD @ (self.filter_a * (yd - z2))) / self.gains.ke
-        return u + t.grad_V[self._s :] if self.cancel_potential else u
+        Mu, _, gp, spring = self.robot.pinocchio_terms(q, v)
+        law.load()
+        return law.filtered(Mu, gp, spring, v, z1, z2, self._P)[0]
 
     def check_det(self, q: np.ndarray, detK: float) -> None:
         """Raise :class:`~pidpbc_pin.GainError` naming q when det K(q_u) = ``detK`` is below
@@ -729,33 +738,13 @@ class PIDPBC:
         return tau, yd, float(detK)
 
     def _torque_exact(
-        self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, *, compiled: bool = True
+        self, q: np.ndarray, v: np.ndarray, z1: np.ndarray
     ) -> tuple[np.ndarray, float, np.ndarray]:
-        """(tau, det K, y_d) of eq. (14) [bark] from one call each of crba, Coriolis and gravity."""
-        robot = self.robot
-        Mu, C, gp, spring = robot.pinocchio_terms(q, v)
-        idx = robot.velocity_index
-        kernel = _kernels.torque_exact_compiled
-        if compiled and kernel is not None:
-            return kernel(Mu, C, gp, spring, idx, v, z1, self._kparams, self._kgains)
-        g = self.gains
-        return _kernels.torque_exact_numpy(
-            Mu,
-            C,
-            gp,
-            spring,
-            idx,
-            v,
-            z1,
-            self._s,
-            g.ke,
-            g.ka,
-            g.ku,
-            self.KP,
-            self.KI,
-            self.KD,
-            self.cancel_potential,
-        )
+        """(tau, det K, y_d) of eq. (14) [bark] from one call each of crba, Coriolis and
+        gravity (:func:`pidpbc_pin.law.torque`)."""
+        Mu, C, gp, spring = self.robot.pinocchio_terms(q, v)
+        law.load()
+        return law.torque(Mu, C, gp, spring, v, z1, self._P)
 
     def controller_rates(
         self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
@@ -1082,10 +1071,11 @@ class PIDPBC:
         if not (self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate):
             return self.control
         robot = self.robot
-        kernel = _kernels.torque_exact_compiled
-        if kernel is None or robot.has_continuous_joints or robot.has_springs:
+        law.load()
+        kernel = law.torque
+        if robot.has_continuous_joints or robot.has_springs:
 
-            def numpy_law(
+            def checked_law(
                 q: np.ndarray, v: np.ndarray, xi: np.ndarray
             ) -> tuple[FloatArray, FloatArray]:
                 tau, detK, yd = self._torque_exact(q, v, xi)
@@ -1093,24 +1083,24 @@ class PIDPBC:
                 self._last_det = (q.copy(), detK)
                 return tau, yd
 
-            return numpy_law
-        model, data, idx, zero = robot.model, robot.data, robot.velocity_index, self._zero_n
+            return checked_law
+        model, data, zero = robot.model, robot.data, self._zero_n
         inv = robot.tangent_index
-        params, gains, floor = self._kparams, self._kgains, self._det_floor
+        P, floor = self._P, self._det_floor
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity
 
-        def law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
+        def fast_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
             qp, vp = (q, v) if inv is None else (q[inv], v[inv])
             Mu = crba(model, data, qp)
             C = coriolis(model, data, qp, vp)
-            tau, detK, yd = kernel(Mu, C, gravity(model, data, qp), zero, idx, v, xi, params, gains)
+            tau, detK, yd = kernel(Mu, C, gravity(model, data, qp), zero, v, xi, P)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), detK)
             return tau, yd
 
-        return law
+        return fast_law
 
     def model_field(self) -> _Field | None:
         """The closed loop on the controller's own model as one compiled pass (cached):
@@ -1142,28 +1132,21 @@ class PIDPBC:
 
     def _make_field(self) -> _Field | None:
         robot = self.robot
-        kernel = _kernels.closed_loop_field_compiled
         if (
-            kernel is None
-            or _kernels.torque_exact_compiled is None
-            or robot.has_continuous_joints
+            robot.has_continuous_joints
             or robot.has_springs
             or self.form != "integrator"
             or self.derivative != "exact"
             or not self._plain_evaluate
         ):
             return None
-        g, n = self.gains, self._n
-        pack = _kernels.pack_field(
-            self._s, self.cancel_potential, g.ke, g.ka, g.ku, self._det_floor,
-            self.KP, self.KI, self.KD, robot.velocity_index,
-        )  # fmt: skip
+        n, pack = self._n, self._P
         at = len(pack) - n - 1
         # where the kernel leaves (q, det K) of its last call, for stop_margin
         last = (pack[at : at + n], pack[at + n :].reshape(()))
         note = (self.__dict__, "_last_det", last)
-        many = _kernels.closed_loop_field_many_compiled
-        return _kernels.pinocchio_field(robot, kernel, pack, note, many)
+        law.load()
+        return _kernels.pinocchio_field(robot, law.field, pack, note, law.field_many)
 
     @property
     def _plain_evaluate(self) -> bool:
@@ -1331,10 +1314,8 @@ class PIDPBC:
         if cached is not False:
             return cached
         robot = self.robot
-        kernel = _kernels.torque_exact_compiled
         if (
-            kernel is None
-            or robot.has_continuous_joints
+            robot.has_continuous_joints
             or robot.has_springs
             or self.form != "integrator"
             or self.derivative != "exact"
@@ -1342,16 +1323,15 @@ class PIDPBC:
         ):
             self.__dict__["_sampled_fast"] = None
             return None
-        from . import _kernels_numba  # loaded: the compiled kernel is
-
-        tick = _kernels_numba.sampled_tick_packed
-        model, data, idx, zero = robot.model, robot.data, robot.velocity_index, self._zero_n
+        law.load()
+        kernel, tick = law.torque, law.tick
+        model, data, zero = robot.model, robot.data, self._zero_n
         inv = robot.tangent_index
-        params, gains, floor = self._kparams, self._kgains, self._det_floor
+        P, floor = self._P, self._det_floor
         crba, coriolis = pin.crba, pin.computeCoriolisMatrix
         gravity = pin.computeGeneralizedGravity
 
-        def law(
+        def fast_tick(
             q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             qp, vp = (q, v) if inv is None else (q[inv], v[inv])
@@ -1359,16 +1339,16 @@ class PIDPBC:
             C = coriolis(model, data, qp, vp)
             g = gravity(model, data, qp)
             if memory is None:  # the first tick: no update
-                tau, detK, y_k = kernel(Mu, C, g, zero, idx, v, z, params, gains)
+                tau, detK, y_k = kernel(Mu, C, g, zero, v, z, P)
             else:  # the kernel at z_{k-1} (for y_k), PIDPBC.tustin, the kernel at z_k
-                tau, detK, z, y_k = tick(Mu, C, g, zero, idx, v, z, memory, 0.5 * T, params, gains)
+                tau, detK, z, y_k = tick(Mu, C, g, zero, v, z, memory, 0.5 * T, P)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), float(detK))  # for stop_margin
             return tau, z, y_k
 
-        self.__dict__["_sampled_fast"] = law
-        return law
+        self.__dict__["_sampled_fast"] = fast_tick
+        return fast_tick
 
     def dissipation_rate(
         self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, xi_dot: ArrayLike | None

@@ -61,7 +61,7 @@ from typing import TYPE_CHECKING, TypeAlias
 import numpy as np
 import pinocchio as pin
 
-from . import _kernels, validation
+from . import law, validation
 from .errors import ConfigurationError
 
 if TYPE_CHECKING:
@@ -200,7 +200,8 @@ class DiscretePIDPBC:
         robot = self._ctrl.robot
         self._n, self._s, self._m = robot.n, robot.s, robot.m
         self._limits = _limits(torque_limits, robot)
-        self._fast = self._ctrl.derivative == "exact" and _kernels.torque_exact_compiled is not None
+        self._fast = self._ctrl.derivative == "exact"
+        law.load()
         # PIDPBC's own tick (exact derivative, integrator form) runs crba, Coriolis and gravity
         # at the tick's state on the private data: the clamp reads them back, no second pass
         self._reuse_terms = self._fast and all(
@@ -407,11 +408,8 @@ class DiscretePIDPBC:
         checked there."""
         c = self._ctrl
         Mu, C, gp, spring = terms
-        params, gains = c.kernel_parameters
-        held = _held_tick()
-        idx = c.robot.velocity_index
         z0, y0 = self._z1, self._y_prev
-        return held(Mu, C, gp, spring, idx, v, z0, y0, 0.5 * self.dt, params, gains)
+        return law.held_tick(Mu, C, gp, spring, v, z0, y0, 0.5 * self.dt, c.law_parameters)
 
     def _kernel(
         self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray
@@ -419,10 +417,7 @@ class DiscretePIDPBC:
         """(tau, det K, y_d) of the compiled torque kernel on this tick's terms."""
         c = self._ctrl
         Mu, C, gp, spring = terms
-        params, gains = c.kernel_parameters
-        kernel = _kernels.torque_exact_compiled
-        assert kernel is not None  # the fast path (self._fast) runs on the compiled kernel
-        return kernel(Mu, C, gp, spring, c.robot.velocity_index, v, z1, params, gains)
+        return law.torque(Mu, C, gp, spring, v, z1, c.law_parameters)
 
     def _law(
         self,
@@ -439,18 +434,6 @@ class DiscretePIDPBC:
         tau, detK, _ = self._kernel(terms, v, z1)
         c.check_det(q, detK)
         return tau
-
-
-_HELD: list[Callable[..., tuple[FloatArray, FloatArray, FloatArray]]] = []
-
-
-def _held_tick() -> Callable[..., tuple[FloatArray, FloatArray, FloatArray]]:
-    """``_kernels_numba.held_tick_packed`` (loaded once the compiled torque kernel is)."""
-    if not _HELD:
-        from . import _kernels_numba
-
-        _HELD.append(_kernels_numba.held_tick_packed)
-    return _HELD[0]
 
 
 def _numeric(x: object) -> bool:

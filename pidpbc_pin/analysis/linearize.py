@@ -356,7 +356,7 @@ def _torque_jacobian(
     m = ctrl.robot.m
     c = 1.0 if ctrl.cancel_potential else 0.0
     if ctrl.derivative == "exact":
-        Kstar = g.ke * np.eye(m) + ctrl.KD @ Gam @ Ba  # K(q_u*) of eq. (15) [bark0]
+        Kstar = ctrl.nonlinear_gain(ctrl.q_star)  # K(q_u*) of eq. (15) [bark0]
         du_dq = -np.linalg.solve(Kstar, ctrl.KD @ Gam @ (Aqq + c * Ba @ Ha))
         du_dv = -np.linalg.solve(Kstar, ctrl.KP @ Gam + ctrl.KD @ Gam @ Aqv)
         du_dz1 = -np.linalg.solve(Kstar, ctrl.KI)

@@ -32,7 +32,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from .. import _kernels
+from .. import _kernels, law
 from ..errors import ConfigurationError, GainError, UnstabilisableError
 from ..robot import Robot
 from .linearize import Linearization, linearize
@@ -275,10 +275,9 @@ class LQR:
         finite float64 vectors (n,). The same numbers as :meth:`control`, bit for bit (the
         compiled law, or :meth:`control` itself without Numba or in a subclass that
         overrides the law); the empty state rate is a shared read-only array."""
-        kernel, pack = _kernels.lqr_torque_compiled, self._kernel_pack()
-        if kernel is None or pack is None or not self._plain_law:
+        if not self._plain_law:
             return self.control(q, v, xi)
-        return kernel(np.concatenate((q, v)), pack), _NO_STATE
+        return law.lqr_torque(np.concatenate((q, v)), self._kernel_pack()), _NO_STATE
 
     def with_setpoint(self, q_star: ArrayLike) -> LQR:
         """The LQR with the same weights at another equilibrium (linearisation and CARE
@@ -304,11 +303,11 @@ class LQR:
         the fused one agree bit for bit; without it (or where a subclass overrides
         :meth:`error`), by NumPy's ``K @ (x - x*)``: the two differ by rounding only.
         """
-        kernel, pack = _kernels.lqr_torque_compiled, self._kernel_pack()
-        if kernel is None or pack is None or type(self).error is not LQR.error:
+        if type(self).error is not LQR.error:
             return self.tau_star - self.K @ self.error(q, v)
         robot = self.robot
-        return kernel(np.concatenate((robot.check_vector(q), robot.check_vector(v, "v"))), pack)
+        x = np.concatenate((robot.check_vector(q), robot.check_vector(v, "v")))
+        return law.lqr_torque(x, self._kernel_pack())
 
     def poles(self) -> np.ndarray:
         """Eigenvalues of A - B K [1/s], by decreasing real part."""
@@ -392,28 +391,20 @@ class LQR:
             self.__dict__["_plain"] = plain
         return bool(plain)
 
-    def _kernel_pack(self) -> np.ndarray | None:
-        """The parameters of the compiled law (``_kernels.pack_lqr``), or ``None`` without
-        Numba (cached)."""
-        pack = self.__dict__.get("_pack", False)
-        if pack is False:
-            pack = None
-            if _kernels.lqr_torque_compiled is not None:
-                r = self.robot
-                pack = _kernels.pack_lqr(r.s, r.velocity_index, self.tau_star, self.q_star, self.K)
+    def _kernel_pack(self) -> np.ndarray:
+        """The parameters of the compiled law (:func:`pidpbc_pin.law.pack_lqr`), cached; the
+        law compiled (:func:`pidpbc_pin.law.load`)."""
+        pack = self.__dict__.get("_pack")
+        if pack is None:
+            law.load()
+            r = self.robot
+            pack = law.pack_lqr(r.s, r.velocity_index, self.tau_star, self.q_star, self.K)
             self.__dict__["_pack"] = pack
         return pack
 
     def _make_field(self) -> _Field | None:
         robot = self.robot
-        kernel = _kernels.lqr_field_compiled
-        pack = self._kernel_pack()
-        if (
-            kernel is None
-            or pack is None
-            or robot.has_continuous_joints
-            or robot.has_springs
-            or not self._plain_law
-        ):
+        if robot.has_continuous_joints or robot.has_springs or not self._plain_law:
             return None
-        return _kernels.pinocchio_field(robot, kernel, pack, many=_kernels.lqr_field_many_compiled)
+        pack = self._kernel_pack()
+        return _kernels.pinocchio_field(robot, law.lqr_field, pack, many=law.lqr_field_many)

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import pinocchio as pin
 
-from .. import _kernels
+from .. import law
 from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
@@ -253,12 +253,14 @@ class Plant:
     def model_acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """qdd (n,) of the plain plant, solving :math:`M\\ddot q = G\\tau - C\\dot q - \\nabla V`
         by LU of M (``pin.crba``, ``pin.computeCoriolisMatrix``,
-        ``pin.computeGeneralizedGravity``) rather than by ``pin.aba``: the arithmetic of a
-        controller's fused vector field (``model_field``), so that the engine's checked
-        evaluation gives its numbers bit for bit. ``tau`` (m,) float64. Needs Numba
-        (``_kernels.model_acceleration_compiled``)."""
+        ``pin.computeGeneralizedGravity``) rather than by ``pin.aba``: the acceleration of a
+        controller's fused vector field (``model_field``), :func:`pidpbc_pin.law.acceleration`,
+        so that the engine's checked evaluation beside it uses the same arithmetic. ``tau``
+        (m,) float64."""
         r = self.robot
-        kernel = _kernels.model_acceleration_compiled
-        assert kernel is not None  # only used beside a compiled model_field
+        H = self.__dict__.get("_model_pack")
+        if H is None:
+            law.load()
+            H = self.__dict__["_model_pack"] = law.pack_model(self.s, r.velocity_index)
         Mu, C, g, spring = r.pinocchio_terms(q, v)
-        return kernel(Mu, C, g, spring, r.velocity_index, v, tau, self.s)
+        return law.model_acceleration(Mu, C, g, spring, v, tau, H)

@@ -172,36 +172,8 @@ class _FixedStep:
             self.fast = self._make_fast()
 
     def _make_fast(self) -> Callable[[FloatArray, float], FloatArray]:
-        from .. import _kernels
-
-        if _kernels.torque_exact_compiled is not None:
-            return self._make_fast_compiled()
-        loop, p = self.loop, self.loop.plant
-        n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
-        inv, idx = p.permutation if p.permutation is not None else (None, None)
-        aba, stepper = pin.aba, self
-
-        def fast(x: FloatArray, h: float) -> FloatArray:
-            force = stepper._force
-            q, v = (x[:n], x[n:]) if inv is None else (x[:n][inv], x[n:][inv])
-            hh, h6 = 0.5 * h, h / 6.0
-            # pin.aba returns data.ddq itself: copy before the next call overwrites it
-            a1 = aba(model, data, q, v, force).copy()
-            v2 = v + hh * a1
-            a2 = aba(model, data, q + hh * v, v2, force).copy()
-            v3 = v + hh * a2
-            a3 = aba(model, data, q + hh * v2, v3, force).copy()
-            v4 = v + h * a3
-            a4 = aba(model, data, q + h * v3, v4, force)
-            monitor.nfev += 4
-            qn = q + h6 * (v + 2.0 * (v2 + v3) + v4)
-            vn = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-            return np.concatenate((qn, vn)) if inv is None else np.concatenate((qn[idx], vn[idx]))
-
-        return fast
-
-    def _make_fast_compiled(self) -> Callable[[FloatArray, float], FloatArray]:
-        """The same step with its arithmetic in :mod:`pidpbc_pin._kernels_numba`."""
+        """The step of :meth:`step` on ``pin.aba`` with its arithmetic compiled
+        (:mod:`pidpbc_pin._kernels_numba`)."""
         from .._kernels_numba import rk4_finish, rk4_gather, rk4_stage
 
         loop, p = self.loop, self.loop.plant
