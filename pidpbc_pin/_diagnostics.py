@@ -143,17 +143,17 @@ class SignalBatch:
         assert self._g is not None
         return self._g[:, self.ctrl.robot.velocity_index] + self._spring()
 
-    def _kernel(self, with_c: bool, law: bool = False) -> tuple[np.ndarray, ...]:
+    def _kernel(self, with_c: bool, at_law: bool = False) -> tuple[np.ndarray, ...]:
         """The compiled loop over the samples (:func:`pidpbc_pin.law.evaluate_many`),
         run once; again only when C is first needed, or the torque at the law's z1 of the
-        static form (``law``), where z1 costs a quadrature a sample."""
+        static form (``at_law``), where z1 costs a quadrature a sample."""
         out = self._out
-        if out is not None and (self._out_c or not with_c) and (self._out_law or not law):
+        if out is not None and (self._out_c or not with_c) and (self._out_law or not at_law):
             return out
         self._pinocchio_pass(with_c)
         ctrl = self.ctrl
         robot = ctrl.robot
-        if law or ctrl.form == "integrator":
+        if at_law or ctrl.form == "integrator":
             Z1, self._out_law = self.law_z1(), True
         else:
             Z1, self._out_law = np.zeros((self.N, robot.m)), False
@@ -217,7 +217,7 @@ class SignalBatch:
                 ctrl.law_parameters, tau, yd,
             )  # fmt: skip
             return tau
-        out = self._kernel(True, law=True)
+        out = self._kernel(True, at_law=True)
         tau = out[0].copy()
         floor = SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
         tau[~(np.abs(out[1]) > floor)] = np.nan  # also catches NaN

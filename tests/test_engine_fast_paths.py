@@ -1,9 +1,9 @@
-"""The engine's fast paths give the numbers of its general paths, bit for bit.
+"""The engine's fast paths give the numbers of its general paths, to ``RTOL``.
 
 The continuous vector field (``ClosedLoop.continuous_rhs``) against ``ClosedLoop.rhs``, the
-sampled-data RK4 step under the held force (compiled and NumPy) against the step over the
-general vector field, the PID-PBC's one-pass sampled update against its two-pass form, and
-the block recording of the samples of a step against recording a subset of them. On the
+sampled-data RK4 step under the held force against the step over the general vector field,
+and the block recording of the samples of a step against recording a subset of them (the
+PID-PBC's sampled tick against the oracle: test_law.py). On the
 inclined cart-pendulum (a permuted coordinate order) and the overhead crane, with the
 Sec. 6.2 gains of Romero et al. 2018 on the former.
 """
@@ -17,13 +17,19 @@ import numpy as np
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin import _kernels
 from pidpbc_pin.simulation import closed_loop, options, sampled
 from pidpbc_pin.simulation.engine import simulate
 
 PAPER_GAINS = pp.Gains(ke=5.0, ka=50.0, ku=-500.0, KP=1.0, KI=2.0, KD=0.1)
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 Q0 = np.array([math.radians(20.0), -0.6])
+#: |fast - general|_inf / max(|general|_inf, 1): the same Pinocchio calls, the arithmetic
+#: written twice (compiled, NumPy)
+RTOL = 1e-12
+
+
+def _close(a, b):
+    return float(np.abs(a - b).max()) <= RTOL * max(float(np.abs(b).max()), 1.0)
 
 
 def _loop(ctrl, q0, **changes):
@@ -63,7 +69,7 @@ def test_continuous_vector_field_is_the_general_one(case):
     assert fast != loop.rhs  # the closure applies here
     for x in _states(loop, np.random.default_rng(0)):
         a, b = fast(0.0, x), loop.rhs(0.0, x)
-        assert np.array_equal(a, b), (ctrl.robot.name, a - b)
+        assert _close(a, b), (ctrl.robot.name, a - b)
     assert loop.monitor.nfev == 40
 
 
@@ -78,15 +84,12 @@ def test_continuous_vector_field_names_a_non_finite_state_as_the_general_one(cas
     assert loop.monitor.nfev == 1  # counted once, by the general vector field
 
 
-@pytest.mark.parametrize("compiled", [True, False])
 @pytest.mark.parametrize("plant", [{}, {"disturbance": [0.3]}])
-def test_sampled_step_is_the_general_step(case, compiled, plant, monkeypatch):
+def test_sampled_step_is_the_general_step(case, plant):
     ctrl, q0 = case
     m = ctrl.robot.m
     if "disturbance" in plant:
         plant = {"disturbance": np.full(m, 0.3)}
-    if not compiled:
-        monkeypatch.setattr(_kernels, "torque_exact_compiled", None)
     loop = _loop(ctrl, q0, control_period=1e-3, **plant)
     stepper = sampled._FixedStep(loop, None)
     tau = np.linspace(-2.0, 2.0, m)
@@ -96,7 +99,7 @@ def test_sampled_step_is_the_general_step(case, compiled, plant, monkeypatch):
     for x in _states(loop, np.random.default_rng(1)):
         for h in (1e-3, 3.7e-4):
             a, b = stepper.fast(x, h), stepper._step(0.0, x, h)
-            assert np.array_equal(a, b), (ctrl.robot.name, compiled, a - b)
+            assert _close(a, b), (ctrl.robot.name, a - b)
 
 
 def test_sampled_step_keeps_the_general_path_with_damping_or_a_time_varying_disturbance(case):
@@ -106,23 +109,6 @@ def test_sampled_step_keeps_the_general_path_with_damping_or_a_time_varying_dist
     stepper = sampled._FixedStep(loop, None)
     stepper.hold(np.zeros(m))
     assert stepper.fast is None
-
-
-def test_one_pass_sampled_update_is_the_two_pass_one(case):
-    ctrl, q0 = case
-    rng = np.random.default_rng(2)
-    n, m = ctrl.robot.n, ctrl.robot.m
-    for _ in range(10):
-        q, v = q0 + rng.normal(0, 0.05, n), rng.normal(0, 0.3, n)
-        xi, memory = rng.normal(0, 0.5, m), rng.normal(0, 0.5, m)
-        fast = ctrl.sampled_update(q, v, xi, 1e-3, memory)
-        tau1, d1, y1 = ctrl._torque_exact(q, v, xi)
-        z = xi + 0.5 * 1e-3 * (memory + y1)
-        tau2, d2, _ = ctrl._torque_exact(q, v, z)
-        assert np.array_equal(fast[0], tau2) and np.array_equal(fast[1], z)
-        assert np.array_equal(fast[2], y1)
-        first = ctrl.sampled_update_unchecked(q, v, xi, 1e-3, None)
-        assert np.array_equal(first[0], tau1) and np.array_equal(first[1], xi)
 
 
 def test_samples_of_a_step_recorded_as_a_block_do_not_depend_on_the_others():

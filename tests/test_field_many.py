@@ -4,9 +4,9 @@
 rows of X, each Pinocchio function mapped over the rows and the kernel run over them in
 one compiled call. The engine's fused vector field has ``rhs.many(ts, X)`` on top of it, and
 ``LeanDOP853`` evaluates the three extra stages of the dense output of every step it holds
-with it, at the flush. Checked here: ``many`` against the field called row after row (the
-same bits, the same flags, the same det K left for the stop condition) on every model the
-fields serve, for the PID-PBC and the LQR; whole recorded runs with the stages made
+with it, at the flush. Checked here: ``many`` against the field called row after row (to ``RTOL``, the
+same flags, the same det K left for the stop condition) on every model the fields serve,
+for the PID-PBC and the LQR; whole recorded runs with the stages made
 together against runs that make them in each step (the same steps, nfev, states and
 samples, bit for bit), the extra stages made only at the flushes. The rows the field flags
 (redone by the engine's checked field) and a field without ``many`` are checked in
@@ -21,14 +21,12 @@ import numpy as np
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin import _kernels
 from pidpbc_pin.simulation import closed_loop
 from pidpbc_pin.simulation.dop853 import LeanDOP853
 
-pytestmark = pytest.mark.skipif(
-    _kernels.closed_loop_field_many_compiled is None, reason="Numba is not installed"
-)
-
+#: |many - field|_inf / max(|field|_inf, 1): the same compiled law row after row (the law's
+#: numbers against the oracle and pin.aba are tested in test_law.py)
+RTOL = 1e-12
 #: the bundled models without springs or continuous joints (where the fields serve)
 FUSED = ["cart_pendulum_incline", "cart_pole", "overhead_crane", "spherical_pendulum_puck"]
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
@@ -80,7 +78,8 @@ def test_many_is_the_field_row_after_row(kind, name):
     assert out.shape == X.shape and ok.shape == (37,) and ok.dtype == np.bool_
     for j, x in enumerate(X):
         dx, good = field(x)
-        assert dx.tobytes() == out[j].tobytes(), (kind, name, j)
+        scale = max(float(np.abs(dx).max()), 1.0)
+        assert float(np.abs(dx - out[j]).max()) <= RTOL * scale, (kind, name, j)
         assert good == ok[j], (kind, name, j)
     assert ok.all()
     if kind == "pidpbc":  # det K of the last row is left for the stop condition

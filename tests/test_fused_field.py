@@ -1,13 +1,12 @@
 """The fused closed-loop vector field (``PIDPBC.model_field``) and its acceleration.
 
-The fused field computes qdd = M^-1 (G tau - C qdot - grad V) from the M, C and grad V the
-torque law already holds, with the LU factors of M the law makes, instead of a second pass
-over the dynamics with ``pin.aba``. Checked here: that acceleration against ``pin.aba`` on
-every bundled model at seeded random states; the torque and y_d of the fused kernel against
-the torque kernel (the same bits); the engine's fast vector field against its checked one
-(the same bits) with every controller of a set-point schedule; the checked fallback where
-det K(q_u) vanishes or the controller's field raises; and the whole run against the run over
-``pin.aba``.
+The fused field (:func:`pidpbc_pin.law.field`) computes qdd = M^-1 (G tau - C qdot - grad V)
+from the M, C and grad V the torque law already holds, instead of a second pass over the
+dynamics with ``pin.aba``; its numbers against the oracle and ``pin.aba`` are checked in
+``test_law.py``. Checked here, the engine's use of it: its fast vector field against its
+checked one (to ``ACC_RTOL``) with every controller of a set-point schedule; the checked
+fallback where det K(q_u) vanishes or the controller's field raises; and the whole run
+against the run over ``pin.aba``.
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ import pinocchio as pin
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin import _kernels, models
+from pidpbc_pin import models
 from pidpbc_pin.errors import GainError
 from pidpbc_pin.simulation import closed_loop, options
 from pidpbc_pin.simulation.engine import simulate
@@ -34,18 +33,6 @@ ACC_RTOL = 1e-12
 RUN_ATOL = 1e-10
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 BUNDLED = sorted(models.MODELS)
-
-pytestmark = pytest.mark.skipif(
-    _kernels.closed_loop_field_compiled is None, reason="Numba is not installed"
-)
-
-
-def _random_gains(rng, m):
-    KP = np.diag(rng.uniform(0.5, 2.0, m))
-    KI = np.diag(rng.uniform(0.5, 2.0, m))
-    KD = rng.normal(0.0, 0.2, (m, m))
-    return KP, KI, KD
-
 
 def _pin_acceleration(robot, q, v, tau, springs=True):
     """qdd (paper's order) from pin.aba on the Pinocchio model, with or without the
@@ -61,51 +48,6 @@ def _pin_acceleration(robot, q, v, tau, springs=True):
 
 def _relative(a, b):
     return float(np.abs(a - b).max() / np.abs(b).max())
-
-
-@pytest.mark.parametrize("name", BUNDLED)
-def test_model_acceleration_is_pin_aba(name):
-    robot = pp.load_model(name)
-    rng = np.random.default_rng(11)
-    kernel = _kernels.model_acceleration_compiled
-    worst = 0.0
-    for _ in range(50):
-        q, v = rng.uniform(-1.0, 1.0, robot.n), rng.normal(0.0, 1.0, robot.n)
-        tau = rng.normal(0.0, 3.0, robot.m)
-        Mu, C, g, spring = robot.pinocchio_terms(q, v)
-        qdd = kernel(Mu, C, g, spring, robot.velocity_index, v, tau, robot.s)
-        worst = max(worst, _relative(qdd, robot.forward_dynamics(q, v, tau)))
-    assert worst <= ACC_RTOL, (name, worst)
-
-
-@pytest.mark.parametrize("name", BUNDLED)
-def test_fused_kernel_gives_the_torque_law_and_the_pin_aba_acceleration(name):
-    """The fused kernel on Pinocchio's M, C, g (any bundled model, random gains): tau, y_d
-    and det K are the torque kernel's bit for bit, qdd is pin.aba's under that tau."""
-    robot = pp.load_model(name)
-    n, s, m = robot.n, robot.s, robot.m
-    rng = np.random.default_rng(12)
-    zero = np.zeros(n)
-    worst = 0.0
-    for trial in range(50):
-        cancel = trial % 2 == 0
-        ke, ka, ku = rng.uniform(0.5, 2.0), rng.uniform(0.5, 2.0), rng.uniform(-9.0, 9.0)
-        KP, KI, KD = _random_gains(rng, m)
-        params, gains = _kernels.pack(s, cancel, ke, ka, ku, KP, KI, KD)
-        pack = _kernels.pack_field(s, cancel, ke, ka, ku, 0.0, KP, KI, KD, robot.velocity_index)
-        q, v, z1 = rng.uniform(-1, 1, n), rng.normal(0, 1, n), rng.normal(0, 1, m)
-        Mu, C, g, _ = (np.array(a) for a in robot.pinocchio_terms(q, v))
-        x = np.concatenate([q, v, z1])
-        out, ok = _kernels.closed_loop_field_compiled(Mu, C, g, x, pack)
-        tau, detK, yd = _kernels.torque_exact_compiled(
-            Mu, C, g, zero, robot.velocity_index, v, z1, params, gains
-        )
-        assert ok == (abs(detK) > 0.0)
-        assert np.array_equal(out[:n], v) and np.array_equal(out[2 * n :], yd), name
-        assert pack[-1] == detK and np.array_equal(pack[-n - 1 : -1], q), name
-        qdd = _pin_acceleration(robot, q, v, tau, springs=False)
-        worst = max(worst, _relative(out[n : 2 * n], qdd))
-    assert worst <= ACC_RTOL, (name, worst)
 
 
 def _controller(name):
@@ -158,7 +100,7 @@ def test_fast_field_is_the_checked_one_with_every_controller_of_a_schedule(name)
             x = loop.initial_state()
             x[: 2 * n] += rng.normal(0.0, 0.1, 2 * n)
             a, b = fast(0.0, x), loop.rhs(0.0, x)
-            assert np.array_equal(a, b), (name, seg, a - b)
+            assert _relative(a, b) <= ACC_RTOL, (name, seg, a - b)
             # the checked field's acceleration is pin.aba's under the controller's torque
             tau = loop.ctrl.torque(x[:n], x[n : 2 * n], x[2 * n :])
             ref = _pin_acceleration(ctrl.robot, x[:n], x[n : 2 * n], tau)

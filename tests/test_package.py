@@ -63,16 +63,18 @@ def test_import_is_light():
 
 
 def test_loading_a_bundled_model_and_building_a_controller_stays_light():
-    """A bundled URDF is read, not generated (no yourdfpy); Numba waits for the first torque."""
+    """A bundled URDF is read, not generated (no yourdfpy), and loading it does not import
+    Numba; the controller's construction evaluates K(q_u*) (A5) with the compiled law, which
+    loads it (pidpbc_pin.law.load)."""
     code = (
         "import sys, numpy as np, pidpbc_pin as pp; "
         "robot = pp.load_model('cart_pendulum_incline'); "
-        "ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0), np.zeros(2)); "
         + _loaded(("yourdfpy", "trimesh", "numba", "matplotlib", "meshcat"))
-        + "; ctrl.torque([0.1, -0.5], [0.0, 0.0], [0.0]); "
-        "from pidpbc_pin import _kernels; print(_kernels.HAVE_NUMBA, 'numba' in sys.modules)"
+        + "; ctrl = pp.PIDPBC(robot, pp.Gains(ke=5.0, ka=50.0, ku=-500.0), np.zeros(2)); "
+        + _loaded(("yourdfpy", "trimesh", "matplotlib", "meshcat"))
+        + "; from pidpbc_pin import law; print(law._state['loaded'], 'numba' in sys.modules)"
     )
-    assert _fresh(code).splitlines() == ["[]", "True True"]
+    assert _fresh(code).splitlines() == ["[]", "[]", "True True"]
 
 
 @pytest.mark.parametrize(
@@ -116,7 +118,7 @@ def test_lazy_module_imports_on_first_attribute_and_names_what_failed():
 # ---------------------------------------------------------------------------- Numba
 _FIRST_TORQUE = (
     "import numpy as np, pidpbc_pin as pp\n"
-    "from pidpbc_pin import _kernels\n"
+    "from pidpbc_pin import law\n"
     "robot = pp.load_model('cart_pendulum_incline')\n"
     "ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))\n"
     "tau = ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])\n"
@@ -124,9 +126,10 @@ _FIRST_TORQUE = (
 
 
 def test_numba_is_a_dependency_and_the_kernel_is_compiled():
-    from pidpbc_pin import _kernels
+    from pidpbc_pin import law
 
-    assert _kernels.HAVE_NUMBA and _kernels.torque_exact_compiled is not None
+    law.load()
+    assert law._state["loaded"] and hasattr(law.torque, "stats")  # a Numba dispatcher
 
 
 @pytest.mark.slow
@@ -134,12 +137,12 @@ def test_numba_cache_is_written_once_and_reused_by_the_next_process(tmp_path):
     """The first process compiles the kernel and writes Numba's cache; the second loads it
     (counted by the dispatcher: a cache hit, no miss), compiling nothing."""
     code = _FIRST_TORQUE + (
-        "st = _kernels.torque_exact_compiled.stats\n"
+        "st = law.torque.stats\n"
         "print(sum(st.cache_hits.values()), sum(st.cache_misses.values()))"
     )
     cache = str(tmp_path / "numba-cache")
     assert _fresh(code, NUMBA_CACHE_DIR=cache) == "0 1"
-    written = sorted(p.suffix for p in (tmp_path / "numba-cache").rglob("*_kernels_numba*"))
+    written = sorted(p.suffix for p in (tmp_path / "numba-cache").rglob("*law*"))
     assert ".nbi" in written and ".nbc" in written, written
     assert _fresh(code, NUMBA_CACHE_DIR=cache) == "1 0"
 
@@ -156,7 +159,7 @@ def test_without_a_writable_cache_the_kernel_is_compiled_anyway_with_a_warning()
         "with warnings.catch_warnings(record=True) as caught:\n"
         + "".join(f"    {line}\n" for line in _FIRST_TORQUE.splitlines())
         + "print(len(caught), 'NUMBA_CACHE_DIR' in str(caught[0].message))\n"
-        "print(_kernels.HAVE_NUMBA, _kernels.torque_exact_compiled.stats.cache_path, "
+        "print(law._state['loaded'], law.torque.stats.cache_path, "
         "repr(float(tau[0])))"
     )
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
@@ -174,27 +177,17 @@ def test_without_a_writable_cache_the_kernel_is_compiled_anyway_with_a_warning()
     assert float(tau0) == float(ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])[0])
 
 
-def test_without_numba_the_numpy_path_serves_with_a_warning():
-    """Where Numba cannot be imported the torque comes from the NumPy kernel, to 1e-10, and
-    a RuntimeWarning says so."""
+def test_without_numba_the_first_torque_names_the_missing_dependency():
+    """Numba is a dependency (no NumPy path): where it cannot be imported, the first torque
+    raises an ImportError that names numba and the fix; importing the package and building
+    the controller still work."""
     code = (
-        "import sys, warnings\nsys.modules['numba'] = None\n"  # makes `import numba` fail
-        "warnings.simplefilter('error')\n"
+        "import sys\nsys.modules['numba'] = None\n"  # makes `import numba` fail
         "try:\n"
         + "".join(f"    {line}\n" for line in _FIRST_TORQUE.splitlines())
-        + "except RuntimeWarning as w:\n    print('warned:', 'NumPy path' in str(w))\n"
-        "warnings.simplefilter('ignore')\n"
-        + _FIRST_TORQUE
-        + "print(_kernels.HAVE_NUMBA, repr(float(tau[0])))"
+        + "except ImportError as e:\n    print('raised:', 'reinstall numba' in str(e))\n"
     )
-    warned, result = _fresh(code).splitlines()
-    assert warned == "warned: True"
-    have, tau_numpy = result.split()
-    robot = pp.load_model("cart_pendulum_incline")
-    ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
-    tau = ctrl.torque([0.3, -0.6], [0.1, 0.2], [0.05])  # compiled in this process
-    assert have == "False"
-    assert float(tau_numpy) == pytest.approx(float(tau[0]), rel=1e-10, abs=1e-10)
+    assert _fresh(code) == "raised: True"
 
 
 @pytest.mark.parametrize(

@@ -4,8 +4,8 @@ Each signal against the per-sample method that defines it, sample by sample, on 
 bundled model: continuous and sampled-data runs, with and without cancellation of V_a
 (Prop. 3 and 4 of Romero et al. 2018), the filtered derivative (eq. (17) [appdif]), the
 static form (eq. (24) [z11]) and a plant with torque limits, a disturbance and URDF damping;
-the compiled loop against its NumPy counterpart; and the Pinocchio calls counted: one pass a
-sample, and none for a signal that is not read.
+the batch against the NumPy oracle of the law (tests/law_oracle.py); and the Pinocchio calls
+counted: one pass a sample, and none for a signal that is not read.
 """
 
 from __future__ import annotations
@@ -17,8 +17,10 @@ import pinocchio as pin
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin import _diagnostics, _kernels, _mapped
-from pidpbc_pin._diagnostics import SignalBatch, batch_numpy
+from pidpbc_pin import _diagnostics, _mapped, law
+from pidpbc_pin._diagnostics import SignalBatch
+
+import law_oracle as oracle
 
 # The gains here are chosen for the identities tested, not to stabilise q*: many fail A7 or
 # leave a pole in the right half plane, which PIDPBC(...) reports as a GainWarning (that
@@ -28,8 +30,8 @@ pytestmark = pytest.mark.filterwarnings("ignore::pidpbc_pin.errors.GainWarning")
 #: batch value against the per-sample definition, relative to the signal's largest
 #: magnitude over the run (the same numbers in another order of floating-point operations)
 TOL_SIGNAL = 1e-12
-#: the compiled loop against the vectorised NumPy one, relative to the largest magnitude
-TOL_TWO_WAYS = 1e-12
+#: the batch against the NumPy oracle of the law, relative to the largest magnitude
+TOL_ORACLE = 1e-12
 
 GAINS = {
     "cart_pendulum_incline": pp.SEC_6_2.gains,
@@ -171,43 +173,44 @@ def test_batch_signals_are_the_per_sample_definitions(name, case):
         assert tr.torque_saturation.count > 0, (name, "the limits never clipped")
 
 
-@pytest.mark.skipif(not _kernels.HAVE_NUMBA, reason="Numba is not installed")
 @pytest.mark.parametrize("name", MODELS)
 @pytest.mark.parametrize("cancel", [True, False])
-def test_compiled_and_numpy_loops_agree(name, cancel):
-    """The two implementations of the batch on seeded states, with and without C."""
-    from pidpbc_pin._signals_numba import batch_signals
-
+def test_the_batch_is_the_oracle(name, cancel):
+    """tau, K, det K, y_d and the acceleration under a force at 40 seeded states against
+    the NumPy oracle (K, S and y_d as the paper writes them, pin.aba for the acceleration)."""
     robot = pp.load_model(name)
     ctrl = pp.PIDPBC(robot, GAINS.get(name, OTHER_GAINS), np.zeros(robot.n), cancel)
+    g, KP, KI, KD = ctrl.gains, ctrl.KP, ctrl.KI, ctrl.KD
     rng = np.random.default_rng(3)
     N = 40
     q = rng.uniform(-0.4, 0.4, (N, robot.n))
     v = rng.normal(0.0, 0.5, (N, robot.n))
     z1 = rng.normal(0.0, 0.3, (N, robot.m))
+    force = rng.normal(0.0, 1.0, (N, robot.m))
     b = SignalBatch(ctrl, q, v, z1)
-    b._pinocchio_pass(True)
-    params, gains = ctrl.kernel_parameters
-    spring = b._spring()
-    for C in (b._C, None):
-        args = (b._M, C, b._g, spring, robot.velocity_index, b.v, z1, params, gains)
-        compiled, numpy = batch_signals(*args), batch_numpy(*args)
-        for i, (x, y) in enumerate(zip(compiled, numpy, strict=True)):
-            assert x.shape == y.shape, (name, i)
-            if C is None and i in (0, 5):  # tau and a need C
-                assert np.all(np.isnan(x)) and np.all(np.isnan(y))
-                continue
-            scale = np.abs(y).max()
-            assert np.abs(x - y).max() <= TOL_TWO_WAYS * scale, (name, cancel, i)
+    got = {"tau": b.torque(), "qdd": b.acceleration(force), **b.values(("K", "det_K", "y_d"), None)}
+    want: dict[str, list] = {k: [] for k in got}
+    for k in range(N):
+        tau, det, yd = oracle.torque(robot, g, KP, KI, KD, q[k], v[k], z1[k], cancel)
+        T = oracle.terms(robot, g.ke, g.ka, g.ku, KD, q[k], v[k], cancel)
+        for key, val in (
+            ("tau", tau), ("det_K", det), ("y_d", yd), ("K", T.K),
+            ("qdd", robot.forward_dynamics(q[k], v[k], force[k])),
+        ):  # fmt: skip
+            want[key].append(val)
+    for key, val in want.items():
+        expected = np.array(val)
+        err = np.abs(got[key] - expected).max()
+        assert err <= TOL_ORACLE * max(np.abs(expected).max(), 1.0), (name, cancel, key, err)
 
 
-def test_the_recorded_torque_is_the_law_of_the_run_bit_for_bit():
-    """The batch repeats the kernel's arithmetic: tau equals ctrl.torque exactly."""
+def test_the_recorded_torque_is_the_law_of_the_run():
+    """The batch evaluates the law of the run: tau against ctrl.torque at every sample."""
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
     tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, n_out=51)
     expected = np.array([ctrl.torque(q, v, z) for q, v, z in zip(tr.q, tr.v, tr.z1, strict=True)])
-    np.testing.assert_array_equal(tr.tau, expected)
+    assert np.abs(tr.tau - expected).max() <= TOL_ORACLE * np.abs(expected).max()
 
 
 class _Counter:
@@ -342,25 +345,6 @@ def test_coupling_potentials_fall_back_to_the_adaptive_quadrature(monkeypatch):
     assert np.abs(got - expected).max() <= TOL_SIGNAL * np.abs(expected).max()
 
 
-def test_without_numba_the_numpy_batch_gives_the_same_signals(monkeypatch):
-    """With the kernel unavailable the law and the batch take their NumPy paths."""
-    robot = pp.load_model("overhead_crane")
-    q0 = np.array([0.3, -0.2, -0.5, 0.4])
-    a = pp.simulate(pp.PIDPBC(robot, GAINS["overhead_crane"], np.zeros(4)), q0, t_final=0.5)
-    keys = ("tau", "y_d", "K", "det_K", "H_d", "U")
-    compiled = {k: getattr(a, k) for k in keys}
-    monkeypatch.setattr(_kernels, "torque_exact_compiled", None)
-    ctrl = pp.PIDPBC(robot, GAINS["overhead_crane"], np.zeros(4))  # its law: the NumPy path
-    b = pp.simulate(ctrl, q0, t_final=0.5)
-    law = np.array([ctrl.torque(q, v, z) for q, v, z in zip(b.q, b.v, b.z1, strict=True)])
-    assert np.abs(b.tau - law).max() <= TOL_SIGNAL * np.abs(law).max()
-    batch = SignalBatch(ctrl, a.q, a.v, a.xi)  # the NumPy batch on the compiled run's states
-    got = {"tau": batch.torque(), **batch.values(keys[1:], None)}
-    for key in keys:
-        scale = np.abs(compiled[key]).max()
-        assert np.abs(got[key] - compiled[key]).max() <= TOL_TWO_WAYS * scale, key
-
-
 def test_signals_read_together_are_kept_and_cost_no_second_evaluation(monkeypatch):
     """y_d brings K and det_K, H_d brings U and z1: the trajectory keeps them, and reading
     them afterwards makes no Pinocchio call."""
@@ -401,17 +385,16 @@ def test_pinocchio_results_join_into_one_array_as_concatenate_does():
     assert _mapped.stack([], (0, 3, 3)).shape == (0, 3, 3)
 
 
-def test_the_stacked_lu_solves_each_system_and_flags_only_exact_zero_pivots():
-    from pidpbc_pin._signals_numba import _lu_batch
-
+def test_the_law_s_solve_solves_each_system_and_flags_only_exact_zero_pivots():
+    law.load()
     rng = np.random.default_rng(8)
     A = rng.normal(size=(4, 3, 3))
     A[1] = [[0.0, 1.0, 2.0], [1.0, 0.0, 1.0], [2.0, 1.0, 0.0]]  # a zero first pivot: swapped
     A[2, :, 0] = 0.0  # singular: an exact zero pivot
     A[3] = np.diag([1e-200, 1e-200, 2.0])  # det underflows to 0, yet the system is regular
     B = rng.normal(size=(4, 3, 2))
-    a, x, det = A.copy(), B.copy(), np.empty(4)
-    _lu_batch(a, x, det)
+    a, x = A.copy(), B.copy()
+    det = np.array([law.solve(a[k], x[k]) for k in range(4)])
     for k in (0, 1, 3):
         expected = np.linalg.solve(A[k], B[k])
         assert np.abs(x[k] - expected).max() <= 1e-12 * np.abs(expected).max(), k
