@@ -495,14 +495,20 @@ def test_bad_state_input_is_named(incline):
 @pytest.mark.parametrize(
     "name", ["cart_pendulum_incline", "overhead_crane", "inertia_wheel_pendulum", "two_mass_spring"]
 )
-def test_compiled_and_numpy_kernels_agree(name, cancel):
+def test_the_torque_is_the_numpy_oracle(name, cancel):
+    """The compiled law (pidpbc_pin.law) against tests/law_oracle.py at equilibria of the
+    bundled models (springs included), to 1e-10."""
+    import law_oracle
+
     robot = pp.load_model(name)
     ctrl = pp.PIDPBC(robot, _gains_for(robot), _equilibrium(robot), cancel_potential=cancel)
     rng = np.random.default_rng(7)
     for q, v in _states(robot, rng, count=4):
         z1 = rng.standard_normal(robot.m)
-        tau_c, det_c, yd_c = ctrl._torque_exact(q, v, z1, compiled=True)
-        tau_n, det_n, yd_n = ctrl._torque_exact(q, v, z1, compiled=False)
+        tau_c, det_c, yd_c = ctrl._torque_exact(q, v, z1)
+        tau_n, det_n, yd_n = law_oracle.torque(
+            robot, ctrl.gains, ctrl.KP, ctrl.KI, ctrl.KD, q, v, z1, cancel
+        )
         assert np.allclose(tau_c, tau_n, rtol=1e-10, atol=1e-10)
         assert det_c == pytest.approx(det_n, rel=1e-10)
         assert np.allclose(yd_c, ctrl.y_d(q, v), rtol=1e-12, atol=1e-12)

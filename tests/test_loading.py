@@ -579,9 +579,6 @@ def test_q_a_follows_the_order_of_actuated():
         np.testing.assert_allclose(
             c2.torque(q[P], v[P], z1[::-1]), tau[::-1], rtol=1e-10, atol=1e-12
         )
-        # the NumPy kernel (the compiled one serves torque() when Numba is installed)
-        tau_np, _, _ = c2._torque_exact(q[P], v[P], z1[::-1], compiled=False)
-        np.testing.assert_allclose(tau_np, tau[::-1], rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(c2.y_d(q[P], v[P]), c1.y_d(q, v)[::-1], rtol=1e-12, atol=1e-12)
     r1 = pp.check_assumptions(crane, samples=16)
     r2 = pp.check_assumptions(swapped, samples=16)

@@ -20,7 +20,6 @@ import numpy as np
 import pytest
 
 import pidpbc_pin as pp
-from pidpbc_pin import _kernels
 from pidpbc_pin.analysis import lqr as lqrmod
 from pidpbc_pin.simulation import closed_loop, options
 from pidpbc_pin.simulation.engine import simulate
@@ -40,10 +39,6 @@ RUN_ATOL = 1e-12
 #: their recorded torques, relative to the largest: K times the states' difference
 #: (measured: <= 8.3e-14, the inclined cart-pendulum)
 RUN_TAU_RTOL = 1e-12
-
-pytestmark = pytest.mark.skipif(
-    _kernels.lqr_field_compiled is None, reason="Numba is not installed"
-)
 
 BUNDLED = sorted(pp.bundled_models())
 #: the bundled models without springs or continuous joints
@@ -298,18 +293,6 @@ def test_springs_and_continuous_joints_keep_the_general_path(name):
     assert not _loop(ctrl, q0).fused
     tr = pp.simulate(ctrl, q0, t_final=1.0, n_out=3)
     assert tr.success and np.all(np.isfinite(tr.q))
-
-
-def test_without_numba_no_field_and_the_numpy_law(monkeypatch):
-    monkeypatch.setattr(_kernels, "lqr_field_compiled", None)
-    monkeypatch.setattr(_kernels, "lqr_torque_compiled", None)
-    ctrl = _lqr("cart_pendulum_incline")
-    assert ctrl.model_field() is None
-    q, v = np.array([0.3, -0.1]), np.array([0.2, 0.7])
-    assert np.array_equal(ctrl.torque(q, v), _numpy_torque(ctrl, q, v))
-    assert np.array_equal(ctrl.control_unchecked(q, v, np.zeros(0))[0], ctrl.torque(q, v))
-    assert not _loop(ctrl, q).fused
-    assert pp.simulate(ctrl, q, t_final=0.5, n_out=2).success
 
 
 def test_a_controller_pickles_after_a_fused_run():
