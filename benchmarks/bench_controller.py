@@ -82,12 +82,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     tau_full[robot.s :] = ctrl.torque(q, v, z1)
 
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
-    try:
-        from pidpbc_pin import _kernels
-
-        print(f"compiled torque kernel (Numba): {getattr(_kernels, 'HAVE_NUMBA', False)}")
-    except ImportError:
-        pass
     print(f"state q = {np.array2string(q, precision=4)}, v = {np.array2string(v, precision=4)}")
     print()
 

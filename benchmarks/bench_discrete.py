@@ -30,7 +30,6 @@ import pinocchio as pin
 from _timing import mean_call
 
 import pidpbc_pin as pp
-from pidpbc_pin import _kernels
 
 CASES = {
     pp.SEC_6_2.model: (
@@ -107,8 +106,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--number", type=int, default=5000, help="calls per timeit repeat")
     args = ap.parse_args(argv)
     print(
-        f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}, "
-        f"compiled kernels (Numba): {_kernels.torque_exact_compiled is not None}"
+        f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}"
     )
     for name in CASES:
         _measure(name, args.number, args.repeats)

@@ -157,11 +157,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeats", type=int, default=7, help="interleaved rounds (min kept)")
     args = ap.parse_args(argv)
-    from pidpbc_pin import _kernels
-
-    if _kernels.torque_exact_compiled is None:
-        print("Numba is not installed: LeanDOP853 and the bare loop need it; skipped")
-        return 0
     ctrl = SCENARIO.controller()
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     best: dict[tuple[str, bool], float] = {}

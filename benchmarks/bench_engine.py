@@ -70,14 +70,15 @@ def bare_rhs(
     given) counts the evaluations. The benchmarks' common reference (bench_field,
     bench_dop853 take it from here).
     """
-    from pidpbc_pin import _kernels
+    from pidpbc_pin import law
 
-    kernel = _kernels.torque_exact_compiled
+    law.load()
+    kernel = law.torque
     robot = c.robot
     model, data, n, s = robot.model, robot.data, robot.n, robot.s
     idx = robot.velocity_index
     spring, gen = np.zeros(n), np.zeros(n)
-    params, gains = c.kernel_parameters
+    P = c.law_parameters
     counter = [0] if count is None else count
 
     def rhs(t: float, x: np.ndarray) -> np.ndarray:
@@ -86,7 +87,7 @@ def bare_rhs(
         Mu = pin.crba(model, data, q)
         C = pin.computeCoriolisMatrix(model, data, q, v)
         g = pin.computeGeneralizedGravity(model, data, q)
-        tau, _, yd = kernel(Mu, C, g, spring, idx, v[idx], z1, params, gains)
+        tau, _, yd = kernel(Mu, C, g, spring, v[idx], z1, P)
         gen[idx[s:]] = tau
         qdd = pin.aba(model, data, q, v, gen)
         return np.concatenate([v, qdd, yd])
@@ -249,12 +250,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     ctrl = SCENARIO.controller()
     robot = ctrl.robot
-    from pidpbc_pin import _kernels
-
-    if _kernels.torque_exact_compiled is None:
-        print("Numba is not installed: the bare loop needs the compiled kernel; skipped")
-        return 0
-
     def run(n_out: int, **kw: object) -> pp.Trajectory:
         return pp.simulate(
             ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=n_out, rtol=RTOL, atol=ATOL, **kw

@@ -17,8 +17,8 @@ that the installed package is imported, not a source tree in the working directo
 3. **torque / Pinocchio**: one ``ctrl.torque(q, v, z1)`` (eqs. bark, bark0, bfS) over the
    summed cost of ``pin.crba``, ``pin.computeCoriolisMatrix``,
    ``pin.computeGeneralizedGravity`` and ``pin.aba`` at the same state, on the Sec. 6.2
-   inclined cart-pendulum with the paper's gains (minimum over repeats of ``timeit``);
-   the NumPy path (used where Numba cannot be imported) is reported beside it. Aim: <= 4.
+   inclined cart-pendulum with the paper's gains (minimum over repeats of ``timeit``).
+   Aim: <= 4.
 
 Usage::
 
@@ -68,9 +68,9 @@ ctrl = pp.PIDPBC(robot, gains, np.zeros(2))
 t2, c2 = time.perf_counter(), time.process_time()
 ctrl.torque(np.array([0.3, -0.6]), np.array([0.1, 0.2]), np.array([0.05]))
 t3, c3 = time.perf_counter(), time.process_time()
-from pidpbc_pin import _kernels
+from pidpbc_pin import law
 import numba
-k = _kernels.torque_exact_compiled
+k = law.torque
 print(json.dumps(dict(
     imp=t1 - t0, build=t2 - t1, first=t3 - t2, first_cpu=c3 - c2, path=k.stats.cache_path,
     hits=sum(k.stats.cache_hits.values()), misses=sum(k.stats.cache_misses.values()),
@@ -83,7 +83,6 @@ _TORQUE = (
     + """
 import json, timeit
 import pinocchio as pin
-from pidpbc_pin import _kernels
 model, data = robot.model, robot.data
 qp = robot.configuration(q)
 tau_full = np.zeros(robot.n)
@@ -95,9 +94,7 @@ pin_sum = (best(lambda: pin.crba(model, data, qp))
            + best(lambda: pin.computeGeneralizedGravity(model, data, qp))
            + best(lambda: pin.aba(model, data, qp, v, tau_full)))
 t_torque = best(lambda: ctrl.torque(q, v, z1))
-t_numpy = best(lambda: ctrl._torque_exact(q, v, z1, compiled=False))
-print(json.dumps(dict(pin=pin_sum, torque=t_torque, numpy=t_numpy,
-                      have_numba=bool(_kernels.HAVE_NUMBA))))
+print(json.dumps(dict(pin=pin_sum, torque=t_torque)))
 """
 )
 
@@ -179,12 +176,9 @@ def _torque(python: str, cwd: str, number: int, repeats: int) -> None:
     print("3. one torque against its Pinocchio calls (crba, Coriolis, gravity, aba)")
     print(
         f"   Pinocchio calls {res['pin'] * 1e6:.2f} us, ctrl.torque {res['torque'] * 1e6:.2f}"
-        f" us (compiled kernel: {res['have_numba']}), NumPy path {res['numpy'] * 1e6:.2f} us"
+        " us"
     )
-    print(
-        f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   "
-        f"(aim <= {AIM_TORQUE:g}); NumPy path {res['numpy'] / res['pin']:.1f}"
-    )
+    print(f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   (aim <= {AIM_TORQUE:g})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -10,7 +10,10 @@ states, the model's and the LQR's acceleration) is checked to a stated relative 
 
 from __future__ import annotations
 
+import importlib
+import re
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -314,3 +317,25 @@ def test_the_public_methods_are_the_law():
     stepper.reset(q)
     z0 = ctrl.initial_integrator(q)
     assert _close(stepper.step(q, v), oracle.torque(robot, g, ctrl.KP, ctrl.KI, ctrl.KD, q, v, z0)[0])
+
+
+def test_each_equation_row_names_a_function_that_exists():
+    """docs/equations.md: every ``pidpbc_pin.module.name[.member]`` it names resolves, and
+    the law's equations (11)-(17) point into pidpbc_pin.law (one hop to the code)."""
+    text = (Path(__file__).parent.parent / "docs" / "equations.md").read_text()
+    names = set(re.findall(r"`(pidpbc_pin(?:\.\w+)+)`", text))
+    assert len(names) > 15
+    for name in sorted(names):
+        parts = name.split(".")
+        for cut in range(len(parts), 0, -1):  # the longest importable module prefix
+            try:
+                obj = importlib.import_module(".".join(parts[:cut]))
+            except ImportError:
+                continue
+            break
+        for attr in parts[cut:]:
+            assert hasattr(obj, attr), f"{name}: no {attr}"
+            obj = getattr(obj, attr)
+    for label in ("pidcon1", "yd", "yd1", "bark", "bark0", "bfS", "appdif"):
+        row = next(line for line in text.splitlines() if f"| `{label}` |" in line)
+        assert "`pidpbc_pin.law." in row.split("|")[5], label
