@@ -105,9 +105,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=7, help="timeit repeats (min is kept)")
     ap.add_argument("--number", type=int, default=5000, help="calls per timeit repeat")
     args = ap.parse_args(argv)
-    print(
-        f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}"
-    )
+    print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     for name in CASES:
         _measure(name, args.number, args.repeats)
     return 0

@@ -250,6 +250,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     ctrl = SCENARIO.controller()
     robot = ctrl.robot
+
     def run(n_out: int, **kw: object) -> pp.Trajectory:
         return pp.simulate(
             ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=n_out, rtol=RTOL, atol=ATOL, **kw

@@ -174,11 +174,10 @@ def _first_call(python: str, cwd: str) -> None:
 def _torque(python: str, cwd: str, number: int, repeats: int) -> None:
     res = json.loads(_run(python, _TORQUE.format(number=number, repeats=repeats), cwd))
     print("3. one torque against its Pinocchio calls (crba, Coriolis, gravity, aba)")
+    print(f"   Pinocchio calls {res['pin'] * 1e6:.2f} us, ctrl.torque {res['torque'] * 1e6:.2f} us")
     print(
-        f"   Pinocchio calls {res['pin'] * 1e6:.2f} us, ctrl.torque {res['torque'] * 1e6:.2f}"
-        " us"
+        f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   (aim <= {AIM_TORQUE:g})"
     )
-    print(f"   ratio torque / Pinocchio = {res['torque'] / res['pin']:.2f}   (aim <= {AIM_TORQUE:g})")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

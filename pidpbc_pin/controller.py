@@ -650,7 +650,11 @@ class PIDPBC:
         robot = self.robot
         q = robot.check_vector(q)
         v = robot.check_vector(v, "v")
-        z = np.zeros(self._m) if z1 is None else robot.check_vector(np.atleast_1d(z1), "z1", self._m)
+        z = (
+            np.zeros(self._m)
+            if z1 is None
+            else robot.check_vector(np.atleast_1d(z1), "z1", self._m)
+        )
         Mu, C, gp, spring = robot.pinocchio_terms(q, v)
         n, m = self._n, self._m
         out = (

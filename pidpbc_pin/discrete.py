@@ -65,8 +65,6 @@ from . import law, validation
 from .errors import ConfigurationError
 
 if TYPE_CHECKING:
-    from collections.abc import Callable
-
     from numpy.typing import ArrayLike
 
     from .controller import PIDPBC

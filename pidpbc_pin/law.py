@@ -341,7 +341,18 @@ def output(v, s, ka, ku, w):
 def drift_and_gain(v, s, cancel, ke, ka, ku, P, w):
     """K = k_e I + K_D Gamma M^-1 G (eq. (15) [bark0]) and S = K_D (Gamma qdd_0 + (k_a - k_u)
     Xdot qdot_u) (eq. (16) [bfS]) from [Y | qdd_0] = M^-1 [G | r] (one :func:`solve`)."""
-    M, C, gv, A, R, XA, Xdv, K, S, GY = w[0], w[1], w[2], w[3], w[4], w[6], w[8], w[10], w[11], w[13]
+    M, C, gv, A, R, XA, Xdv, K, S, GY = (
+        w[0],
+        w[1],
+        w[2],
+        w[3],
+        w[4],
+        w[6],
+        w[8],
+        w[10],
+        w[11],
+        w[13],
+    )
     n = M.shape[0]
     m = n - s
     kd = ka - ku

@@ -4,9 +4,9 @@
 rows of X, each Pinocchio function mapped over the rows and the kernel run over them in
 one compiled call. The engine's fused vector field has ``rhs.many(ts, X)`` on top of it, and
 ``LeanDOP853`` evaluates the three extra stages of the dense output of every step it holds
-with it, at the flush. Checked here: ``many`` against the field called row after row (to ``RTOL``, the
-same flags, the same det K left for the stop condition) on every model the fields serve,
-for the PID-PBC and the LQR; whole recorded runs with the stages made
+with it, at the flush. Checked here: ``many`` against the field called row after row (to
+``RTOL``, the same flags, the same det K left for the stop condition) on every model the
+fields serve, for the PID-PBC and the LQR; whole recorded runs with the stages made
 together against runs that make them in each step (the same steps, nfev, states and
 samples, bit for bit), the extra stages made only at the flushes. The rows the field flags
 (redone by the engine's checked field) and a field without ``many`` are checked in

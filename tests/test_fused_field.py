@@ -34,6 +34,7 @@ RUN_ATOL = 1e-10
 CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 BUNDLED = sorted(models.MODELS)
 
+
 def _pin_acceleration(robot, q, v, tau, springs=True):
     """qdd (paper's order) from pin.aba on the Pinocchio model, with or without the
     Robot's extra springs (the generalized force in Pinocchio's order)."""

@@ -15,13 +15,12 @@ import re
 import warnings
 from pathlib import Path
 
+import law_oracle as oracle
 import numpy as np
 import pytest
 
 import pidpbc_pin as pp
 from pidpbc_pin import law, models
-
-import law_oracle as oracle
 
 #: relative tolerance of a compiled term against the NumPy oracle or pin.aba: both are
 #: backward-stable solves of systems whose condition numbers stay below 1e3 on these samples,
@@ -116,7 +115,7 @@ def test_terms_at_many_states_are_the_oracle(name):
 def test_gain_is_the_closed_form_of_eq_bark0(name):
     """K(q_u) = k_e I + K_D Gamma M^-1 G (the law) equals eq. (15) [bark0] written with the
     block inverse of M."""
-    for robot, g, _, _, KD, cancel, _, q, _, _ in _cases(name, 3):
+    for robot, g, _, _, KD, _, _, q, _, _ in _cases(name, 3):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", pp.GainWarning)
             ctrl = pp.PIDPBC(robot, g, np.zeros(robot.n), check_class=False)
@@ -221,7 +220,11 @@ def test_model_acceleration_is_pin_aba(name):
     H_ = law.pack_model(robot.s, robot.velocity_index)
     rng = np.random.default_rng(7)
     for _ in range(TRIALS):
-        q, v, tau = rng.uniform(-1, 1, robot.n), rng.normal(0, 1, robot.n), rng.normal(0, 3, robot.m)
+        q, v, tau = (
+            rng.uniform(-1, 1, robot.n),
+            rng.normal(0, 1, robot.n),
+            rng.normal(0, 3, robot.m),
+        )
         qdd = law.model_acceleration(*robot.pinocchio_terms(q, v), v, tau, H_)
         assert _close(qdd, robot.forward_dynamics(q, v, tau)), name
 
@@ -316,7 +319,9 @@ def test_the_public_methods_are_the_law():
     stepper = ctrl.discrete(1e-3)
     stepper.reset(q)
     z0 = ctrl.initial_integrator(q)
-    assert _close(stepper.step(q, v), oracle.torque(robot, g, ctrl.KP, ctrl.KI, ctrl.KD, q, v, z0)[0])
+    assert _close(
+        stepper.step(q, v), oracle.torque(robot, g, ctrl.KP, ctrl.KI, ctrl.KD, q, v, z0)[0]
+    )
 
 
 def test_each_equation_row_names_a_function_that_exists():

@@ -137,8 +137,7 @@ def test_numba_cache_is_written_once_and_reused_by_the_next_process(tmp_path):
     """The first process compiles the kernel and writes Numba's cache; the second loads it
     (counted by the dispatcher: a cache hit, no miss), compiling nothing."""
     code = _FIRST_TORQUE + (
-        "st = law.torque.stats\n"
-        "print(sum(st.cache_hits.values()), sum(st.cache_misses.values()))"
+        "st = law.torque.stats\nprint(sum(st.cache_hits.values()), sum(st.cache_misses.values()))"
     )
     cache = str(tmp_path / "numba-cache")
     assert _fresh(code, NUMBA_CACHE_DIR=cache) == "0 1"

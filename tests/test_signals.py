@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import warnings
 
+import law_oracle as oracle
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -19,8 +20,6 @@ import pytest
 import pidpbc_pin as pp
 from pidpbc_pin import _diagnostics, _mapped, law
 from pidpbc_pin._diagnostics import SignalBatch
-
-import law_oracle as oracle
 
 # The gains here are chosen for the identities tested, not to stabilise q*: many fail A7 or
 # leave a pole in the right half plane, which PIDPBC(...) reports as a GainWarning (that

@@ -353,7 +353,6 @@ def _torque_jacobian(
     See :func:`closed_loop_linearization` for the derivation.
     """
     g = ctrl.gains
-    m = ctrl.robot.m
     c = 1.0 if ctrl.cancel_potential else 0.0
     if ctrl.derivative == "exact":
         Kstar = ctrl.nonlinear_gain(ctrl.q_star)  # K(q_u*) of eq. (15) [bark0]

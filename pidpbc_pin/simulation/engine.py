@@ -154,8 +154,15 @@ def simulate(
         M(q)\\ddot q + C(q,\\dot q)\\dot q + \\nabla V(q) = G\\,\\tau(q, \\dot q, z_1[, z_2]),
         \\qquad \\dot z_1 = y_d, \\qquad [\\dot z_2 = b (y_d - z_2)],
 
-    with :math:`\\ddot q` from ``pin.aba`` and :math:`\\tau` from ``ctrl.torque`` (eqs. (14) [bark],
-    (15) [bark0], (16) [bfS], or appdif for the filtered derivative).
+    with :math:`\\tau` of eqs. (14) [bark], (15) [bark0], (16) [bfS] (or (17) [appdif] for the
+    filtered derivative), all evaluated by :mod:`pidpbc_pin.law`. Where the plant is the
+    controller's own model without damping, disturbance, torque limits, springs or
+    continuous joints (the default run of a :class:`~pidpbc_pin.PIDPBC` or an LQR), the
+    engine takes the controller's compiled closed-loop field (``model_field``): the torque
+    and :math:`\\ddot q = M^{-1}(G\\tau - C\\dot q - \\nabla V)` in one call, the
+    acceleration by a factorisation of Pinocchio's M (:func:`pidpbc_pin.law.acceleration`,
+    tested against ``pin.aba`` to 1e-12 relative); otherwise :math:`\\ddot q` comes from
+    ``pin.aba`` on the plant and :math:`\\tau` from the controller's ``control``.
 
     **Set-point changes.** The PID's equilibrium is fixed by the constant :math:`\\kappa` in
     the integrated form of the integrator (eq. (24) [z11]),
