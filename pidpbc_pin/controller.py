@@ -1115,18 +1115,18 @@ class PIDPBC:
             \\dot x = (\\dot q,\\; M^{-1}(G\\tau - C\\dot q - \\nabla V),\\; y_d),
 
         with tau and y_d of eq. (14) [bark] and eq. (13) [yd1] from one call each of
-        ``pin.crba``, ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity``;
-        the acceleration reuses the LU factors of M the law makes for
-        :math:`M^{-1}[G \\mid r]`, so no ``pin.aba``. ``ok`` is ``False`` where det K(q_u)
-        is not above :data:`SINGULAR_GAIN_TOLERANCE` |k_e|^m or an entry is not finite
-        (the engine then redoes the evaluation on its checked path, which names the cause).
+        ``pin.crba``, ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity``
+        (:func:`pidpbc_pin.law.field`); the acceleration solves with the M the law already holds
+        (:func:`pidpbc_pin.law.acceleration`), so no ``pin.aba``. ``ok`` is ``False`` where det
+        K(q_u) is not above :data:`SINGULAR_GAIN_TOLERANCE` |k_e|^m or an entry is not finite (the
+        engine then redoes the evaluation on its checked path, which names the cause).
         Unchecked: x must be a float64 vector of that size (a non-finite one gives ``ok``
         false). Like the robot's Pinocchio data, the field serves one thread at a time.
         ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n + m): the
-        values of ``field`` row after row, bit for bit, at less cost a row (the engine's
-        dense output takes it).
+        values of ``field`` row after row (:func:`pidpbc_pin.law.field_many`, the same
+        compiled steps), at less cost a row (the engine's dense output takes it).
 
-        ``None`` where it does not apply: no Numba, springs or nq != nv, the static form,
+        ``None`` where it does not apply: springs or nq != nv, the static form,
         the filtered derivative, or a subclass overriding :meth:`evaluate`.
         """
         field = self.__dict__.get("_field", False)
@@ -1224,8 +1224,8 @@ class PIDPBC:
 
         The one update of the integrator behind :meth:`sampled_update` and
         :class:`~pidpbc_pin.discrete.DiscretePIDPBC` (the paper's integrator and the applied
-        one of its anti-windup); the compiled tick of the fast path does the same arithmetic
-        (tested bit for bit). Returns a new array.
+        one of its anti-windup); the compiled tick of the fast path
+        (:func:`pidpbc_pin.law.tick`) does the same arithmetic. Returns a new array.
         """
         return z + 0.5 * period * (y_prev + y)
 
@@ -1309,10 +1309,10 @@ class PIDPBC:
 
     def _sampled_law(self) -> _Tick | None:
         """A tick of the exact-derivative integrator form from one pass over the dynamics
-        (``pin.crba``, Coriolis, gravity) and one compiled call (``sampled_tick_packed``)
-        running the torque kernel twice: the first gives :math:`y_{d,k}` (independent of z1),
-        the second tau at Tustin's updated z1.
-        ``None`` where that path does not apply (no Numba, springs, nq != nv, a subclass
+        (``pin.crba``, Coriolis, gravity) and one compiled call (:func:`pidpbc_pin.law.tick`):
+        one pass of the law gives :math:`y_{d,k}` (independent of z1), then tau at Tustin's
+        updated z1.
+        ``None`` where that path does not apply (springs, nq != nv, a subclass
         overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
         cached = self.__dict__.get("_sampled_fast", False)
         if cached is not False:

@@ -400,10 +400,10 @@ class DiscretePIDPBC:
         self, terms: _Dynamics, v: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tau at the held z1, z1_k, tau at z1_k) for the applied integrator in one compiled
-        call on this tick's terms: the torque kernel at z1, Tustin's update (the arithmetic
-        of :meth:`PIDPBC.tustin` and of the compiled tick of :meth:`PIDPBC.sampled_update`,
-        bit for bit) and the kernel at z1_k. det K is the tick's (it depends on q alone),
-        checked there."""
+        call on this tick's terms (:func:`pidpbc_pin.law.held_tick`): the law at z1,
+        Tustin's update (the arithmetic of :meth:`PIDPBC.tustin` and of
+        :func:`pidpbc_pin.law.tick`) and the law at z1_k. det K is the tick's (it depends on
+        q alone), checked there."""
         c = self._ctrl
         Mu, C, gp, spring = terms
         z0, y0 = self._z1, self._y_prev

@@ -272,8 +272,8 @@ class LQR:
         self, q: FloatArray, v: FloatArray, xi: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """:meth:`control` without the argument checks, for the engine's hot loop: q, v
-        finite float64 vectors (n,). The same numbers as :meth:`control`, bit for bit (the
-        compiled law, or :meth:`control` itself without Numba or in a subclass that
+        finite float64 vectors (n,). The same numbers as :meth:`control` (the compiled law,
+        :func:`pidpbc_pin.law.lqr_torque`, or :meth:`control` itself in a subclass that
         overrides the law); the empty state rate is a shared read-only array."""
         if not self._plain_law:
             return self.control(q, v, xi)
@@ -298,10 +298,9 @@ class LQR:
     def torque(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """tau = tau* - K (x - x*), (m,) [N] or [N m].
 
-        With Numba, by the compiled law that :meth:`model_field` evaluates too (each row
-        of K (x - x*) summed left to right), so that the engine's checked evaluation and
-        the fused one agree bit for bit; without it (or where a subclass overrides
-        :meth:`error`), by NumPy's ``K @ (x - x*)``: the two differ by rounding only.
+        By the compiled law that :meth:`model_field` evaluates too
+        (:func:`pidpbc_pin.law.lqr_torque`: each row of K (x - x*) summed left to right);
+        where a subclass overrides :meth:`error`, by NumPy's ``K @ (x - x*)``.
         """
         if type(self).error is not LQR.error:
             return self.tau_star - self.K @ self.error(q, v)
@@ -363,15 +362,16 @@ class LQR:
             \\qquad \\tau = \\tau^\\star - K (x - x^\\star),
 
         from one call each of ``pin.crba``, ``pin.computeCoriolisMatrix`` and
-        ``pin.computeGeneralizedGravity`` and an LU factorisation of M (no ``pin.aba``: the
-        arithmetic of the engine's checked evaluation beside a fused field, which agrees
-        with ``pin.aba`` to rounding). ``ok`` is ``False`` where an entry of dx/dt is not
+        ``pin.computeGeneralizedGravity`` and a factorisation of M
+        (:func:`pidpbc_pin.law.lqr_field`, its acceleration the PID-PBC's,
+        :func:`pidpbc_pin.law.acceleration`; no ``pin.aba``, with which it agrees to
+        rounding). ``ok`` is ``False`` where an entry of dx/dt is not
         finite (the engine then redoes the evaluation on its checked path, which names the
         cause). Unchecked: x must be a float64 vector of that size. Like the robot's
         Pinocchio data, the field serves one thread at a time.
-        ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n), bit for bit.
+        ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n).
 
-        ``None`` where it does not apply: no Numba, springs, continuous joints (nq != nv),
+        ``None`` where it does not apply: springs, continuous joints (nq != nv),
         or a subclass overriding the law (:meth:`control`, :meth:`torque` or
         :meth:`error`). The law has no saturation, integral action or stop condition, so
         the field is all of it: torque limits, disturbances and damping are the plant's,

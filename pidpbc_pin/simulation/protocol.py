@@ -260,12 +260,13 @@ class SupportsModelField(Protocol):
     or the field raises a :class:`~pidpbc_pin.PidPbcError`, the engine redoes the evaluation
     with ``control`` and :meth:`Plant.model_acceleration
     <pidpbc_pin.simulation.plant.Plant.model_acceleration>`, which name the cause; where
-    ``ok`` is true the two must agree bit for bit.
+    ``ok`` is true the two must agree to rounding (the PID-PBC and the LQR evaluate both
+    with the same steps of :mod:`pidpbc_pin.law`).
 
-    The field may also carry ``field.many(X) -> (dX/dt, ok)``: the same at the rows of X
-    (B, 2n + state_size), ``ok`` (B,) booleans, the values of ``field`` row after row bit
-    for bit. The engine then evaluates the dense output's extra stages of many steps in one
-    call of it (the rows it flags redone as above); without it, one ``field`` call a stage.
+    The field may also carry ``field.many(X) -> (dX/dt, ok)``: the same at the rows of X (B, 2n +
+    state_size), ``ok`` (B,) booleans, the values of ``field`` row after row. The engine then
+    evaluates the dense output's extra stages of many steps in one call of it (the rows it flags
+    redone as above); without it, one ``field`` call a stage.
     """
 
     def model_field(self) -> Callable[[np.ndarray], tuple[np.ndarray, bool]] | None: ...
