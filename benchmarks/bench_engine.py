@@ -232,7 +232,7 @@ def _read_parts(tr: pp.Trajectory, repeats: int) -> dict[str, float]:
             batch = tr.controller.with_setpoint(seg.q_star[0]).signal_batch(seg.q, seg.v, seg.xi)
             steps = (
                 ("pass", lambda b=batch: b._pinocchio_pass(True)),
-                ("loop", lambda b=batch: b._kernel(True, law=True)),
+                ("loop", lambda b=batch: b._kernel(True, at_law=True)),
                 ("V_u", lambda b=batch: b._potentials()),
                 ("V_N", lambda b=batch: b._coupling()),
             )

@@ -618,7 +618,7 @@ class PIDPBC:
     def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """y_d = k_a qdot_a + (k_a - k_u) m_aa^-1 m_au(q_u) qdot_u (eq. (13) [yd1]), (m,):
         :func:`pidpbc_pin.law.output`."""
-        return self.law_terms(q, v, with_c=False)[2][0]
+        return self._law_terms(q, v, with_c=False)[2][0]
 
     def nonlinear_gain(self, q: ArrayLike) -> FloatArray:
         """K(q_u) of eq. (15) [bark0], (m, m): :func:`pidpbc_pin.law.drift_and_gain`.
@@ -630,7 +630,7 @@ class PIDPBC:
 
         computed as :math:`k_e I + K_D \\Gamma M^{-1} G` (the same matrix; both are tested).
         """
-        return self.law_terms(q, self._zero_n, with_c=False)[3][0]
+        return self._law_terms(q, self._zero_n, with_c=False)[3][0]
 
     def det_gain(self, q: ArrayLike) -> float:
         """det K(q_u): A5 asks it to stay away from 0."""
@@ -639,9 +639,9 @@ class PIDPBC:
     def derivative_drift(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """S(q, qdot) of eq. (16) [bfS]: the part of K_D dy_d/dt that does not depend on u, (m,)
         (:func:`pidpbc_pin.law.drift_and_gain`)."""
-        return self.law_terms(q, v)[8][0]
+        return self._law_terms(q, v)[8][0]
 
-    def law_terms(
+    def _law_terms(
         self, q: ArrayLike, v: ArrayLike, z1: ArrayLike | None = None, with_c: bool = True
     ) -> tuple[FloatArray, ...]:
         """Every term of the law at one state, as stacks of one row:
@@ -1144,7 +1144,7 @@ class PIDPBC:
             or not self._plain_evaluate
         ):
             return None
-        n, pack = self._n, self._P
+        n, pack = self._n, self._P.copy()  # its own tail for (q, det K)
         at = len(pack) - n - 1
         # where the kernel leaves (q, det K) of its last call, for stop_margin
         last = (pack[at : at + n], pack[at + n :].reshape(()))

@@ -591,25 +591,25 @@ def evaluate_many(MU, C, G, SPR, V, Z1, P, with_c, out):
     m = n - s
     cancel = P[1] != 0.0
     w = workspace(n, s)
-    M, R, XA = w[0], w[4], w[6]
+    M, wgv, R, XA, wyd, wK, wS = w[0], w[2], w[4], w[6], w[9], w[10], w[11]
     e = np.empty(m)
     for k in range(N):
         v = V[k]
         prepare(MU[k], C[k if with_c else 0], G[k], SPR[k], v, P, with_c, True, w)
         det[k] = exact_torque(Z1[k], P, w, tau[k])
         for i in range(n):
-            gv[k, i] = w[2][i]
+            gv[k, i] = wgv[i]
             acc = R[i, m]
             for j in range(m):
                 Y[k, i, j] = R[i, j]
                 if cancel:
-                    acc -= R[i, j] * w[2][s + j]
+                    acc -= R[i, j] * wgv[s + j]
             a[k, i] = acc if with_c else np.nan
         for i in range(m):
-            yd[k, i] = w[9][i]
-            S[k, i] = w[11][i] if with_c else np.nan
+            yd[k, i] = wyd[i]
+            S[k, i] = wS[i] if with_c else np.nan
             for j in range(m):
-                K[k, i, j] = w[10][i, j]
+                K[k, i, j] = wK[i, j]
             if not with_c:
                 tau[k, i] = np.nan
             acc = v[s + i]

@@ -430,8 +430,9 @@ def test_example_hardware_loop_on_mujoco_agrees_with_pinocchio():
 
 # ---------------------------------------------------------------------------- saturated tick
 def _sprung_and_continuous() -> dict[str, pp.PIDPBC]:
-    """The cart-pole with a spring on the cart (springs: the tick's NumPy path) and with a
-    continuous hinge (nq != nv: the tick maps configurations itself)."""
+    """The cart-pole with a spring on the cart (springs: the checked tick, the law and
+    PIDPBC.tustin) and with a continuous hinge (nq != nv: the tick maps configurations
+    itself)."""
     plain = pp.load_model("cart_pole")
     act = list(plain.actuated_joints)
     sprung = pp.Robot.from_urdf(plain.urdf_xml, actuated=act, springs={act[0]: 3.0})
