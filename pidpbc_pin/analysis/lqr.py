@@ -32,7 +32,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike
 
-from .. import _kernels
+from .. import _kernels, law
 from ..errors import ConfigurationError, GainError, UnstabilisableError
 from ..iosys import controller_iosystem
 from ..robot import Robot
@@ -275,13 +275,12 @@ class LQR:
         self, q: FloatArray, v: FloatArray, xi: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """:meth:`control` without the argument checks, for the engine's hot loop: q, v
-        finite float64 vectors (n,). The same numbers as :meth:`control`, bit for bit (the
-        compiled law, or :meth:`control` itself without Numba or in a subclass that
+        finite float64 vectors (n,). The same numbers as :meth:`control` (the compiled law,
+        :func:`pidpbc_pin.law.lqr_torque`, or :meth:`control` itself in a subclass that
         overrides the law); the empty state rate is a shared read-only array."""
-        kernel, pack = _kernels.lqr_torque_compiled, self._kernel_pack()
-        if kernel is None or pack is None or not self._plain_law:
+        if not self._plain_law:
             return self.control(q, v, xi)
-        return kernel(np.concatenate((q, v)), pack), _NO_STATE
+        return law.lqr_torque(np.concatenate((q, v)), self._kernel_pack()), _NO_STATE
 
     def with_setpoint(self, q_star: ArrayLike) -> LQR:
         """The LQR with the same weights at another equilibrium (linearisation and CARE
@@ -302,16 +301,15 @@ class LQR:
     def torque(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """tau = tau* - K (x - x*), (m,) [N] or [N m].
 
-        With Numba, by the compiled law that :meth:`model_field` evaluates too (each row
-        of K (x - x*) summed left to right), so that the engine's checked evaluation and
-        the fused one agree bit for bit; without it (or where a subclass overrides
-        :meth:`error`), by NumPy's ``K @ (x - x*)``: the two differ by rounding only.
+        By the compiled law that :meth:`model_field` evaluates too
+        (:func:`pidpbc_pin.law.lqr_torque`: each row of K (x - x*) summed left to right);
+        where a subclass overrides :meth:`error`, by NumPy's ``K @ (x - x*)``.
         """
-        kernel, pack = _kernels.lqr_torque_compiled, self._kernel_pack()
-        if kernel is None or pack is None or type(self).error is not LQR.error:
+        if type(self).error is not LQR.error:
             return self.tau_star - self.K @ self.error(q, v)
         robot = self.robot
-        return kernel(np.concatenate((robot.check_vector(q), robot.check_vector(v, "v"))), pack)
+        x = np.concatenate((robot.check_vector(q), robot.check_vector(v, "v")))
+        return law.lqr_torque(x, self._kernel_pack())
 
     def poles(self) -> np.ndarray:
         """Eigenvalues of A - B K [1/s], by decreasing real part."""
@@ -367,15 +365,16 @@ class LQR:
             \\qquad \\tau = \\tau^\\star - K (x - x^\\star),
 
         from one call each of ``pin.crba``, ``pin.computeCoriolisMatrix`` and
-        ``pin.computeGeneralizedGravity`` and an LU factorisation of M (no ``pin.aba``: the
-        arithmetic of the engine's checked evaluation beside a fused field, which agrees
-        with ``pin.aba`` to rounding). ``ok`` is ``False`` where an entry of dx/dt is not
+        ``pin.computeGeneralizedGravity`` and a factorisation of M
+        (:func:`pidpbc_pin.law.lqr_field`, its acceleration the PID-PBC's,
+        :func:`pidpbc_pin.law.acceleration`; no ``pin.aba``, with which it agrees to
+        rounding). ``ok`` is ``False`` where an entry of dx/dt is not
         finite (the engine then redoes the evaluation on its checked path, which names the
         cause). Unchecked: x must be a float64 vector of that size. Like the robot's
         Pinocchio data, the field serves one thread at a time.
-        ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n), bit for bit.
+        ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n).
 
-        ``None`` where it does not apply: no Numba, springs, continuous joints (nq != nv),
+        ``None`` where it does not apply: springs, continuous joints (nq != nv),
         or a subclass overriding the law (:meth:`control`, :meth:`torque` or
         :meth:`error`). The law has no saturation, integral action or stop condition, so
         the field is all of it: torque limits, disturbances and damping are the plant's,
@@ -395,31 +394,23 @@ class LQR:
             self.__dict__["_plain"] = plain
         return bool(plain)
 
-    def _kernel_pack(self) -> np.ndarray | None:
-        """The parameters of the compiled law (``_kernels.pack_lqr``), or ``None`` without
-        Numba (cached)."""
-        pack = self.__dict__.get("_pack", False)
-        if pack is False:
-            pack = None
-            if _kernels.lqr_torque_compiled is not None:
-                r = self.robot
-                pack = _kernels.pack_lqr(r.s, r.velocity_index, self.tau_star, self.q_star, self.K)
+    def _kernel_pack(self) -> np.ndarray:
+        """The parameters of the compiled law (:func:`pidpbc_pin.law.pack_lqr`), cached; the
+        law compiled (:func:`pidpbc_pin.law.load`)."""
+        pack = self.__dict__.get("_pack")
+        if pack is None:
+            law.load()
+            r = self.robot
+            pack = law.pack_lqr(r.s, r.velocity_index, self.tau_star, self.q_star, self.K)
             self.__dict__["_pack"] = pack
         return pack
 
     def _make_field(self) -> _Field | None:
         robot = self.robot
-        kernel = _kernels.lqr_field_compiled
-        pack = self._kernel_pack()
-        if (
-            kernel is None
-            or pack is None
-            or robot.has_continuous_joints
-            or robot.has_springs
-            or not self._plain_law
-        ):
+        if robot.has_continuous_joints or robot.has_springs or not self._plain_law:
             return None
-        return _kernels.pinocchio_field(robot, kernel, pack, many=_kernels.lqr_field_many_compiled)
+        pack = self._kernel_pack()
+        return _kernels.pinocchio_field(robot, law.lqr_field, pack, many=law.lqr_field_many)
 
     def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:
         """The static feedback as a ``control.NonlinearIOSystem``

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .. import _kernels, _progress, validation
+from .. import _progress, law, validation
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, domain_text, evidence, evidence_text
 from ._types import Box, DomainLike
@@ -180,6 +180,11 @@ class _Bank:
         return ke * ku * self.Vu + 0.5 * np.einsum("ki,ij,kj->k", w, KI, w)
 
 
+def _law_shapes(n: int, m: int) -> tuple[tuple[int, ...], ...]:
+    """Shapes of :func:`pidpbc_pin.law.evaluate_many`'s outputs for one state."""
+    return ((1, m), (1,), (1, m), (1, m, m), (1, n, m), (1, n), (1, n), (1, 2), (1, m))
+
+
 class _TorqueBank:
     """The torque of the exact-derivative law (eq. (14) [bark]) along velocity rays, for
     any gains, from gain-independent parts computed once.
@@ -197,8 +202,8 @@ class _TorqueBank:
     since :math:`S = K_D(k_a a + (k_a - k_u) b)` (eq. (16) [bfS]) with
     :math:`a = \\ddot q_{0,a}`, :math:`b = X \\ddot q_{0,u} + \\dot X \\dot q_u`, both a
     constant plus a quadratic form in the velocity (:math:`C(q, \\dot q)\\dot q`,
-    :math:`\\dot X \\dot q_u`). a and b are read off the law's own
-    :func:`~pidpbc_pin._kernels.drift_numpy` with (k_a, k_u, K_D) = (1, 1, I) and
+    :math:`\\dot X \\dot q_u`). a and b are read off the law's own S
+    (:func:`pidpbc_pin.law.evaluate_many`) with (k_a, k_u, K_D) = (1, 1, I) and
     (0, -1, I), at v = 0 and v = w. Without cancellation the actuated gravity stays in
     :math:`\\ddot q_0` and :math:`K_I z_1^\\star = -k_e s_a`.
     """
@@ -211,18 +216,26 @@ class _TorqueBank:
         self.a0, self.a2 = np.empty((N, m)), np.empty((N, m))
         self.b0, self.b2 = np.empty((N, m)), np.empty((N, m))
         self.gVa = np.empty((N, m))
+        # the law's parameters at (k_a, k_u, K_D) = (1, 1, I) and (0, -1, I): S = a and b
+        packs = [
+            law.pack(s, cancel, 1.0, ka, ku, 0.0, 0.0, eye, eye, eye, robot.velocity_index)
+            for ka, ku in ((1.0, 1.0), (0.0, -1.0))
+        ]
+        law.load()
         for k, (q, w) in enumerate(zip(bank.qs, ws, strict=True)):
-            X = bank.X[k]
             out = []
             for v in (zero, w):
-                t = robot.terms(q, v)
-                for ka, ku in ((1.0, 1.0), (0.0, -1.0)):
-                    out.append(
-                        _kernels.drift_numpy(t.M, t.C, t.grad_V, X, v, s, ka, ku, eye, cancel)
-                    )
+                Mu, C, gp, spring = robot.pinocchio_terms(q, v)
+                for P in packs:
+                    res = tuple(np.empty(shape) for shape in _law_shapes(n, m))
+                    law.evaluate_many(
+                        Mu[None], C[None], gp[None], spring[None], v[None],
+                        np.zeros((1, m)), P, True, res,
+                    )  # fmt: skip
+                    out.append(res[8][0])
             self.a0[k], self.b0[k] = out[0], out[1]
             self.a2[k], self.b2[k] = out[2] - out[0], out[3] - out[1]
-            self.gVa[k] = t.grad_V[s:]
+            self.gVa[k] = robot.potential_gradient(q)[s:]
         self.yw = np.einsum("kij,kj->ki", bank.X, ws[:, :s])  # X w_u, (N, m)
         self.wa = ws[:, s:]
 
