@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .. import validation
 from ..errors import ConfigurationError
 
 if TYPE_CHECKING:
@@ -855,7 +856,7 @@ def plot_trajectory(
     """
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
-    has_lyap = lyapunov and bool(_lyapunov_series(traj))
+    has_lyap = validation.flag("lyapunov", lyapunov) and bool(_lyapunov_series(traj))
     counts = _trajectory_counts(items, layout, has_lyap)
     if axes is not None:
         fig, axs, _ = _panels(axes, sum(counts), "plot_trajectory", (0.0, 0.0))
