@@ -11,6 +11,7 @@
 Nothing here imports ``scipy.integrate`` until a run starts.
 """
 
+from . import mujoco as mujoco  # registers engine="mujoco" in engine.ENGINES (MuJoCo loads on use)
 from .engine import simulate
 from .protocol import (
     Controller,

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, TypedDict, cast
 import numpy as np
 import pinocchio as pin
 
-from ..errors import GainError, PidPbcError
+from ..errors import GainError, PidPbcError, SimulationError
 from .options import Options, fmt
 from .plant import Plant
 
@@ -543,3 +543,59 @@ class ClosedLoop:
             "w": X[:, self.i_w].copy() if self.opts.record_dissipation else None,
             "tau": tau.copy() if self.sampled else None,
         }
+
+
+def check_initial_law(o: Options) -> None:
+    """The control law must be defined at the initial state (else nothing can start)."""
+    try:
+        o.ctrl.control(o.q0, o.v0, o.xi0)
+    except PidPbcError as exc:
+        raise SimulationError(
+            f"the control law is not defined at the initial state q0 = {fmt(o.q0)}, v0 = "
+            f"{fmt(o.v0)}: {exc}; change the gains or q0"
+        ) from exc
+
+
+def progress_reporter(o: Options) -> Callable[[float], None] | None:
+    if o.progress is None:
+        return None
+    callback, t_final = o.progress, o.t_final
+    next_report = [0.0]
+
+    def report(t: float) -> None:
+        if t >= next_report[0]:
+            callback(t, t_final)
+            next_report[0] = t + 0.01 * t_final
+
+    return report
+
+
+def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
+    o = loop.opts
+    if stop is None:
+        return "success", f"reached t_final = {o.t_final:g} s"
+    n = loop.n
+    names = list(o.ctrl.robot.coordinate_names)
+    where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n : 2 * n])}"
+    status = stop.status
+    if status == "singular_gain" and not stop.detail:
+        c = cast("SupportsStop", loop.ctrl)  # a stop of its margin: the controller has one
+        value = float(c.stop_margin(stop.x[:n], stop.x[n : 2 * n], loop.xi_of(stop.x)))
+        name = getattr(c, "stop_name", "the stop margin")
+        reason = getattr(c, "stop_reason", "the control law becomes undefined")
+        message = (
+            f"{name} reached {value:.4g}, {abs(value) / loop.scale0:.3g} of its initial value "
+            f"{loop.margin0:.4g} (threshold {o.det_threshold:g}), {where}: {reason}"
+        )
+    elif status == "diverged":
+        message = f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}"
+    elif status in ("nan", "singular_gain"):
+        message = f"{stop.detail} became NaN or inf {where}"
+    else:
+        message = f"the integrator ({o.method}) failed: {stop.detail} {where}"
+    if stop.t_ok is not None:
+        message += (
+            f" (a trial point of the integrator; the trajectory ends at the last accepted "
+            f"step, t = {stop.t_ok:.6g} s)"
+        )
+    return status, message

@@ -4,14 +4,22 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import PidPbcError, SimulationError
-from .closed_loop import ClosedLoop, NonFinite, Stop
+from ..errors import ConfigurationError
+from .assemble import assemble
+from .closed_loop import (
+    ClosedLoop,
+    NonFinite,
+    Stop,
+    check_initial_law,
+    progress_reporter,
+    stop_message,
+)
 from .continuous import run_continuous
-from .options import Options, fmt, make_options
+from .options import Options, make_options
 from .sampled import run_sampled
 from .trajectory import Trajectory
 
@@ -20,72 +28,16 @@ if TYPE_CHECKING:
 
     from ..protocols import SeedLike, TorqueLimits
     from ..robot import Robot
-    from .protocol import Controller, SupportsStop
+    from .protocol import Controller
 
 __all__ = ["ENGINES", "run_pinocchio", "simulate"]
 
 
-def _check_initial_law(o: Options) -> None:
-    """The control law must be defined at the initial state (else nothing can start)."""
-    try:
-        o.ctrl.control(o.q0, o.v0, o.xi0)
-    except PidPbcError as exc:
-        raise SimulationError(
-            f"the control law is not defined at the initial state q0 = {fmt(o.q0)}, v0 = "
-            f"{fmt(o.v0)}: {exc}; change the gains or q0"
-        ) from exc
-
-
-def _progress(o: Options) -> Callable[[float], None] | None:
-    if o.progress is None:
-        return None
-    callback, t_final = o.progress, o.t_final
-    next_report = [0.0]
-
-    def report(t: float) -> None:
-        if t >= next_report[0]:
-            callback(t, t_final)
-            next_report[0] = t + 0.01 * t_final
-
-    return report
-
-
-def _message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
-    o = loop.opts
-    if stop is None:
-        return "success", f"reached t_final = {o.t_final:g} s"
-    n = loop.n
-    names = list(o.ctrl.robot.coordinate_names)
-    where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n : 2 * n])}"
-    status = stop.status
-    if status == "singular_gain" and not stop.detail:
-        c = cast("SupportsStop", loop.ctrl)  # a stop of its margin: the controller has one
-        value = float(c.stop_margin(stop.x[:n], stop.x[n : 2 * n], loop.xi_of(stop.x)))
-        name = getattr(c, "stop_name", "the stop margin")
-        reason = getattr(c, "stop_reason", "the control law becomes undefined")
-        message = (
-            f"{name} reached {value:.4g}, {abs(value) / loop.scale0:.3g} of its initial value "
-            f"{loop.margin0:.4g} (threshold {o.det_threshold:g}), {where}: {reason}"
-        )
-    elif status == "diverged":
-        message = f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}"
-    elif status in ("nan", "singular_gain"):
-        message = f"{stop.detail} became NaN or inf {where}"
-    else:
-        message = f"the integrator ({o.method}) failed: {stop.detail} {where}"
-    if stop.t_ok is not None:
-        message += (
-            f" (a trial point of the integrator; the trajectory ends at the last accepted "
-            f"step, t = {stop.t_ok:.6g} s)"
-        )
-    return status, message
-
-
 def run_pinocchio(o: Options) -> Trajectory:
     """The closed loop on the Pinocchio plant (continuous or sampled data)."""
-    _check_initial_law(o)
+    check_initial_law(o)
     loop = ClosedLoop(o)
-    report = _progress(o)
+    report = progress_reporter(o)
     wall0 = time.perf_counter()
     # Trial points of a rejected step may overflow; that is handled, not warned about.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
@@ -94,15 +46,13 @@ def run_pinocchio(o: Options) -> Trajectory:
         except NonFinite as exc:
             stop = Stop(exc.status, exc.t, exc.x, exc.what)
     wall = time.perf_counter() - wall0
-    status, message = _message(loop, stop)
+    status, message = stop_message(loop, stop)
     if stop is not None:
         t_last, x_last = (stop.t, stop.x) if stop.t_ok is None else (stop.t_ok, stop.x_ok)
         rec = loop.records
         if x_last is not None and np.all(np.isfinite(x_last[: 2 * loop.n])):
             if not rec.t or t_last > rec.t[-1]:
                 loop.record(t_last, x_last)
-    from .assemble import assemble
-
     return assemble(loop, status, message, wall)
 
 
@@ -332,20 +282,8 @@ def simulate(
     opts = make_options(ctrl, q0, v0, t_final, setpoints, kw)
     runner = ENGINES.get(opts.engine)
     if runner is None:
-        from ..errors import ConfigurationError
-
         raise ConfigurationError(
             f"engine={opts.engine!r} is not available in this installation; available: "
             + ", ".join(map(repr, ENGINES))
         )
     return runner(opts)
-
-
-def _run_mujoco(o: Options) -> Trajectory:
-    """``engine="mujoco"``, imported on first use (the optional extra pidpbc_pin[mujoco])."""
-    from .mujoco import run_mujoco
-
-    return run_mujoco(o)
-
-
-ENGINES.setdefault("mujoco", _run_mujoco)

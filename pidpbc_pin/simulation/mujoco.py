@@ -61,7 +61,16 @@ import numpy as np
 
 from .. import _meshes
 from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
-from .closed_loop import ClosedLoop, NonFinite, Stop
+from .assemble import assemble
+from .closed_loop import (
+    ClosedLoop,
+    NonFinite,
+    Stop,
+    check_initial_law,
+    progress_reporter,
+    stop_message,
+)
+from .engine import ENGINES, simulate
 from .sampled import _Ticker, _ticks
 
 if TYPE_CHECKING:
@@ -683,8 +692,6 @@ def run_mujoco(o: Options) -> Trajectory:
         ConfigurationError: no ``control_period`` (MuJoCo steps a sampled-data loop) or
             ``record_dissipation``.
     """
-    from .engine import _check_initial_law, _message, _progress
-
     if o.period <= 0.0:
         raise ConfigurationError(
             "engine='mujoco' closes the loop at a fixed control period: pass "
@@ -692,7 +699,7 @@ def run_mujoco(o: Options) -> Trajectory:
         )
     if o.record_dissipation:
         raise ConfigurationError("record_dissipation is not available with engine='mujoco'")
-    _check_initial_law(o)
+    check_initial_law(o)
     substeps = max(1, math.ceil(o.period / o.max_step - 1e-9))
     plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping, friction=False)
     plant.reset(o.q0, o.v0)
@@ -701,12 +708,12 @@ def run_mujoco(o: Options) -> Trajectory:
     # diagnostics fall back to the controller's own V_N(q_u) per sample
     loop.n_aux, loop.i_w = 0, loop.i_aux
     loop.dim = loop.i_w
-    run = _MujocoRun(loop, plant, _progress(o))
+    run = _MujocoRun(loop, plant, progress_reporter(o))
     wall0 = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore"):
         stop = run.run()
     wall = time.perf_counter() - wall0
-    status, message = _message(loop, stop)
+    status, message = stop_message(loop, stop)
     if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
         if not loop.records.t or stop.t > loop.records.t[-1]:
             run.record(stop.t, stop.x)
@@ -717,8 +724,6 @@ def _result(
     loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float
 ) -> Trajectory:
     """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
-    from .assemble import assemble
-
     traj = assemble(loop, status, message, wall)
     qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
     # the deferred signals: their arrays (None for a signal the controller has not) by name
@@ -779,8 +784,6 @@ def simulate_mujoco(
     Returns:
         The :class:`~pidpbc_pin.simulation.Trajectory` (``engine == "mujoco"``).
     """
-    from .engine import simulate
-
     if isinstance(substeps, (bool, np.bool_)) or not (
         isinstance(substeps, (int, np.integer)) and substeps >= 1
     ):
@@ -801,3 +804,7 @@ def simulate_mujoco(
         engine="mujoco",
         **options,
     )
+
+
+#: ``simulate(..., engine="mujoco")`` runs here (MuJoCo itself is imported on the first run).
+ENGINES["mujoco"] = run_mujoco
