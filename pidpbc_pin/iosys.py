@@ -32,17 +32,17 @@ methods of :class:`~pidpbc_pin.Robot`, :class:`~pidpbc_pin.PIDPBC` and
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .errors import ConfigurationError, ControlUnavailable
+from .errors import ConfigurationError
+from .robot import Robot, python_control, robot_iosystem, signal_names
 
 if TYPE_CHECKING:
     import control
 
     from .protocols import FloatArray
-    from .robot import Robot
     from .simulation.protocol import Controller
 
 __all__ = [
@@ -51,67 +51,6 @@ __all__ = [
     "controller_iosystem",
     "robot_iosystem",
 ]
-
-
-def _control(feature: str) -> Any:
-    try:
-        import control
-    except ImportError as exc:
-        raise ControlUnavailable(exc, feature=feature) from exc
-    return control
-
-
-def _signal_names(robot: Robot) -> tuple[list[str], list[str], list[str]]:
-    """``q_<joint>`` and ``v_<joint>`` for every coordinate, ``tau_<joint>`` for the actuated."""
-    names = list(robot.coordinate_names)
-    act = names[robot.s :]
-    return [f"q_{c}" for c in names], [f"v_{c}" for c in names], [f"tau_{c}" for c in act]
-
-
-def robot_iosystem(
-    robot: Robot, *, damping: bool = True, name: str | None = None
-) -> control.NonlinearIOSystem:
-    """The robot as a ``control.NonlinearIOSystem`` (the plant of eq. (1) [lagr]).
-
-    Args:
-        robot: the :class:`~pidpbc_pin.Robot`.
-        damping: apply the URDF's viscous damping :math:`-D\\dot q` (as ``simulate`` does by
-            default; :attr:`~pidpbc_pin.Robot.damping_coefficients`).
-        name: the system's name; default the robot's.
-
-    Returns:
-        A system with inputs ``tau_<joint>`` (m, actuated joints) [N] or [N m], states and
-        outputs ``q_<joint>`` (n) [rad] or [m], then ``v_<joint>`` (n) [rad/s] or [m/s].
-
-    Raises:
-        ControlUnavailable: python-control is not installed.
-        ConfigurationError: ``damping`` is not a bool.
-    """
-    ct = _control("Robot.to_iosystem()")
-    if not isinstance(damping, (bool, np.bool_)):
-        raise ConfigurationError(f"damping must be True or False, got {damping!r}")
-    n, s = robot.n, robot.s
-    D = np.asarray(robot.damping_coefficients, dtype=float) if damping else np.zeros(n)
-    q_names, v_names, tau_names = _signal_names(robot)
-
-    def updfcn(t: float, x: FloatArray, u: FloatArray, params: object) -> FloatArray:
-        q = np.ascontiguousarray(x[:n], dtype=float)
-        v = np.ascontiguousarray(x[n:], dtype=float)
-        force = -D * v
-        force[s:] += u
-        return np.concatenate([v, robot.generalized_forward_dynamics(q, v, force)])
-
-    def outfcn(t: float, x: FloatArray, u: FloatArray, params: object) -> FloatArray:
-        return np.array(x, dtype=float)
-
-    return ct.nlsys(
-        updfcn,
-        outfcn,
-        inputs=tau_names,
-        outputs=q_names + v_names,
-        states=q_names + v_names,
-        name=name or robot.name,
-    )
 
 
 def controller_iosystem(
@@ -137,10 +76,10 @@ def controller_iosystem(
         ControlUnavailable: python-control is not installed.
         ConfigurationError: the state groups do not add up to ``ctrl.state_size``.
     """
-    ct = _control(f"{type(ctrl).__name__}.to_iosystem()")
+    ct = python_control(f"{type(ctrl).__name__}.to_iosystem()")
     robot = ctrl.robot
     n, size = robot.n, int(ctrl.state_size)
-    q_names, v_names, tau_names = _signal_names(robot)
+    q_names, v_names, tau_names = signal_names(robot)
     act = list(robot.coordinate_names)[robot.s :]
     if states is None:
         xi_names = [f"xi_{k}" for k in range(size)]
@@ -199,7 +138,7 @@ def closed_loop_iosystem(
         ControlUnavailable: python-control is not installed.
         ConfigurationError: the plant's joints differ from the controller's.
     """
-    ct = _control("closed_loop_iosystem()")
+    ct = python_control("closed_loop_iosystem()")
     robot = ctrl.robot if plant is None else plant
     if tuple(robot.coordinate_names) != tuple(ctrl.robot.coordinate_names) or robot.m != (
         ctrl.robot.m
@@ -214,7 +153,7 @@ def closed_loop_iosystem(
         ctrl_sys = to_iosystem(name="controller")
     else:
         ctrl_sys = controller_iosystem(ctrl, states=states, name="controller")
-    q_names, v_names, tau_names = _signal_names(robot)
+    q_names, v_names, tau_names = signal_names(robot)
     return ct.interconnect(
         [plant_sys, ctrl_sys],
         inplist=[],

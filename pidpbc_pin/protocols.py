@@ -32,6 +32,7 @@ __all__ = [
     "DomainLike",
     "FloatArray",
     "IntArray",
+    "LimitedRobotLike",
     "RobotLike",
     "SeedLike",
     "TorqueLimits",
@@ -104,6 +105,15 @@ class RobotLike(Protocol):
 
     @property
     def joint_kinds(self) -> tuple[str, ...]: ...
+
+
+class LimitedRobotLike(RobotLike, Protocol):
+    """A robot with its joint limits: what the domain checks of :mod:`pidpbc_pin.validation`
+    read (a :class:`~pidpbc_pin.Robot` is one)."""
+
+    def default_domain(self) -> tuple[FloatArray, FloatArray]: ...
+
+    def position_limits(self) -> tuple[FloatArray, FloatArray]: ...
 
 
 @runtime_checkable

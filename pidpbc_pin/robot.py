@@ -43,8 +43,13 @@ import pinocchio as pin
 
 from . import _meshes, _urdf, validation
 from ._urdf import INERTIA_RTOL
-from .errors import ActuationError, ConfigurationError, MeshNotFoundWarning, URDFError
-from .iosys import robot_iosystem
+from .errors import (
+    ActuationError,
+    ConfigurationError,
+    ControlUnavailable,
+    MeshNotFoundWarning,
+    URDFError,
+)
 
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
@@ -1408,3 +1413,65 @@ def _read_only_arrays(state: Mapping[str, object]) -> tuple[str, ...]:
 def _freeze(state: Mapping[str, Any], names: Iterable[str]) -> None:
     for k in names:
         state[k].setflags(write=False)
+
+
+# ---------------------------------------------------------------------------- python-control
+def python_control(feature: str) -> Any:
+    try:
+        import control
+    except ImportError as exc:
+        raise ControlUnavailable(exc, feature=feature) from exc
+    return control
+
+
+def signal_names(robot: Robot) -> tuple[list[str], list[str], list[str]]:
+    """``q_<joint>`` and ``v_<joint>`` for every coordinate, ``tau_<joint>`` for the actuated."""
+    names = list(robot.coordinate_names)
+    act = names[robot.s :]
+    return [f"q_{c}" for c in names], [f"v_{c}" for c in names], [f"tau_{c}" for c in act]
+
+
+def robot_iosystem(
+    robot: Robot, *, damping: bool = True, name: str | None = None
+) -> NonlinearIOSystem:
+    """The robot as a ``control.NonlinearIOSystem`` (the plant of eq. (1) [lagr]).
+
+    Args:
+        robot: the :class:`~pidpbc_pin.Robot`.
+        damping: apply the URDF's viscous damping :math:`-D\\dot q` (as ``simulate`` does by
+            default; :attr:`~pidpbc_pin.Robot.damping_coefficients`).
+        name: the system's name; default the robot's.
+
+    Returns:
+        A system with inputs ``tau_<joint>`` (m, actuated joints) [N] or [N m], states and
+        outputs ``q_<joint>`` (n) [rad] or [m], then ``v_<joint>`` (n) [rad/s] or [m/s].
+
+    Raises:
+        ControlUnavailable: python-control is not installed.
+        ConfigurationError: ``damping`` is not a bool.
+    """
+    ct = python_control("Robot.to_iosystem()")
+    if not isinstance(damping, (bool, np.bool_)):
+        raise ConfigurationError(f"damping must be True or False, got {damping!r}")
+    n, s = robot.n, robot.s
+    D = np.asarray(robot.damping_coefficients, dtype=float) if damping else np.zeros(n)
+    q_names, v_names, tau_names = signal_names(robot)
+
+    def updfcn(t: float, x: FloatArray, u: FloatArray, params: object) -> FloatArray:
+        q = np.ascontiguousarray(x[:n], dtype=float)
+        v = np.ascontiguousarray(x[n:], dtype=float)
+        force = -D * v
+        force[s:] += u
+        return np.concatenate([v, robot.generalized_forward_dynamics(q, v, force)])
+
+    def outfcn(t: float, x: FloatArray, u: FloatArray, params: object) -> FloatArray:
+        return np.array(x, dtype=float)
+
+    return ct.nlsys(
+        updfcn,
+        outfcn,
+        inputs=tau_names,
+        outputs=q_names + v_names,
+        states=q_names + v_names,
+        name=name or robot.name,
+    )

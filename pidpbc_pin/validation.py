@@ -23,8 +23,7 @@ import numpy as np
 from .errors import ConfigurationError
 
 if TYPE_CHECKING:
-    from .protocols import FloatArray, RobotLike
-    from .robot import Robot
+    from .protocols import FloatArray, LimitedRobotLike, RobotLike
 
 __all__ = [
     "LIMIT_ROUNDING",
@@ -287,7 +286,7 @@ def _box(value: object, n: int, names: Sequence[str]) -> tuple[FloatArray, Float
     return arr[0].copy(), arr[1].copy()
 
 
-def centred_domain(robot: Robot, centre: object = None) -> tuple[FloatArray, FloatArray]:
+def centred_domain(robot: LimitedRobotLike, centre: object = None) -> tuple[FloatArray, FloatArray]:
     """The default sampling box (lower, upper), (n,) each, centred on a set point.
 
     ``centre=None``: :meth:`~pidpbc_pin.Robot.default_domain` (the URDF limits; [-pi, pi]
@@ -321,7 +320,9 @@ def centred_domain(robot: Robot, centre: object = None) -> tuple[FloatArray, Flo
     return lo, hi
 
 
-def domain(robot: Robot, value: object, centre: object = None) -> tuple[FloatArray, FloatArray]:
+def domain(
+    robot: LimitedRobotLike, value: object, centre: object = None
+) -> tuple[FloatArray, FloatArray]:
     """A sampling box (lower, upper), two read-only arrays (n,) in the order q = (q_u, q_a).
 
     ``None``: the default box, :func:`centred_domain` (centred on ``centre``, a set point,
@@ -362,7 +363,7 @@ def domain(robot: Robot, value: object, centre: object = None) -> tuple[FloatArr
 
 
 def require_inside(
-    robot: Robot, q: FloatArray, box: tuple[FloatArray, FloatArray], what: str = "q*"
+    robot: LimitedRobotLike, q: FloatArray, box: tuple[FloatArray, FloatArray], what: str = "q*"
 ) -> None:
     """Raise :class:`~pidpbc_pin.errors.ConfigurationError` unless ``q`` lies in the box,
     naming each coordinate outside with its value and bound at full precision (so that a
