@@ -42,7 +42,7 @@ from ._mapped import calls as _calls
 from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
 from .errors import PidPbcError
-from .robot import symmetrize_upper
+from .robot import COUPLING_EPSABS, COUPLING_EPSREL, COUPLING_NODES, symmetrize_upper
 
 if TYPE_CHECKING:
     from .controller import PIDPBC
@@ -375,8 +375,6 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     Each rule's sum runs over its nodes in order, :math:`((w_0 f_0 + w_1 f_1) + w_2 f_2)
     + \\dots` (``np.add.accumulate``, sequential by definition).
     """
-    from .robot import COUPLING_EPSABS, COUPLING_EPSREL, COUPLING_NODES
-
     q_u = np.asarray(q_u, dtype=float)
     N, s, n, m = len(q_u), robot.s, robot.n, robot.m
     nonzero = (q_u != 0.0).any(1)

@@ -55,6 +55,7 @@ from .errors import BatchError, BatchInterrupted, ConfigurationError, PidPbcErro
 from .reports import Result, Table
 from .robot import Robot
 from .simulation import STATUSES, Trajectory, simulate
+from .simulation.options import make_options
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -1027,8 +1028,6 @@ def _simulate_defaults() -> Keywords:
 
 def _validate_run(ctrl: Controller, plan: _Plan, i: int, extra: Keywords) -> None:
     """simulate()'s own validation of run i's arguments (nothing is integrated)."""
-    from .simulation.options import make_options
-
     kw = {**_simulate_defaults(), **plan.common, **extra}
     t_final, setpoints = kw.pop("t_final"), kw.pop("setpoints")
     make_options(ctrl, plan.q0s[i], plan.v0s[i], t_final, setpoints, kw)

@@ -54,9 +54,28 @@ from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
 
-from . import __version__
-from .errors import GainError, GainWarning, NotInClassError, PidPbcError, full_precision
+from . import __version__, models
+from ._files import atomic_path
+from .analysis.actuations import find_actuations
+from .analysis.equilibria import equilibria, nearest_equilibrium
+from .analysis.tuning import tune_gains
+from .assumptions import check_assumptions
+from .controller import PIDPBC, Gains
+from .errors import (
+    ActuationError,
+    GainError,
+    GainWarning,
+    NotInClassError,
+    PidPbcError,
+    full_precision,
+)
 from .errors import UsageError as _Usage
+from .reports import jsonable
+from .robot import Robot
+from .scenarios import SEC_6_2
+from .simulation import simulate
+from .viz import meshcat as viz_meshcat
+from .viz import plots
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -232,9 +251,6 @@ def _logging(args: argparse.Namespace) -> Iterator[None]:
 def _load_robot(
     urdf: str, actuated: Sequence[str] | None, inertia_check: str = INERTIA_CHECKS[0]
 ) -> Robot:
-    from . import models
-    from .robot import Robot
-
     bundled = models.bundled_models()
     if urdf in bundled and not os.path.exists(urdf):
         robot = models.load_model(urdf)
@@ -274,8 +290,6 @@ def _output_dir(path: str) -> Path:
 
 
 def _parse_gains(text: str) -> Gains:
-    from .controller import Gains
-
     values: dict[str, float] = {}
     for item in text.split(","):
         if not item.strip():
@@ -352,8 +366,6 @@ def _guess(near: Sequence[float], robot: Robot) -> np.ndarray:
 def _resolved_q_star(args: argparse.Namespace, robot: Robot) -> np.ndarray:
     """``--q-star`` (and ``--near``) as numbers: ``nearest`` resolved by
     :func:`~pidpbc_pin.nearest_equilibrium`, the pick printed (on stderr with ``--json``)."""
-    from .analysis.equilibria import nearest_equilibrium
-
     q_star, guess = _q_star(args.q_star, robot, args.near)
     if not isinstance(q_star, str):
         return q_star
@@ -386,8 +398,6 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str, progress: bool) -> li
     leaves no truncated file. A figure or animation that cannot be made (missing meshes,
     no meshcat) is reported on one line of stderr; the data written stay.
     """
-    from ._files import atomic_path
-
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for suffix, write in ((".npz", traj.save_npz), (".csv", traj.to_csv)):
@@ -396,8 +406,6 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str, progress: bool) -> li
             write(tmp)
         written.append(path)
     try:
-        from .viz import plots
-
         figures = (("trajectory", plots.plot_trajectory), ("lyapunov", plots.plot_lyapunov))
         for name, plot in figures:
             path = out / f"{stem}_{name}.png"
@@ -406,8 +414,6 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str, progress: bool) -> li
     except (PidPbcError, ImportError) as exc:
         _warn(f"no plots: {exc}")
     try:
-        from .viz import meshcat as viz_meshcat
-
         path = out / f"{stem}.html"
         viz_meshcat.save_html(traj, path)
         written.append(path)
@@ -442,8 +448,6 @@ def _summary(traj: Trajectory) -> str:
 
 # ---------------------------------------------------------------------------- commands
 def _cmd_check(args: argparse.Namespace) -> int:
-    from .assumptions import check_assumptions
-
     if args.all_actuations:
         return _check_all_actuations(args)
     if args.max_actuated is not None:
@@ -459,8 +463,6 @@ def _cmd_check(args: argparse.Namespace) -> int:
 
 def _check_all_actuations(args: argparse.Namespace) -> int:
     """``check --all-actuations``: every admissible set of actuated joints."""
-    from .analysis.actuations import find_actuations
-
     if args.actuated:
         raise _Usage("--all-actuations tries every set of actuated joints: drop --actuated")
     urdf = args.urdf
@@ -479,9 +481,6 @@ def _check_all_actuations(args: argparse.Namespace) -> int:
 def _any_actuation(urdf: str, inertia_check: str) -> Robot:
     """The URDF loaded with ``inertia_check`` and its transmissions' actuation, else the
     first movable joint actuated (``find_actuations`` tries every set from it)."""
-    from .errors import ActuationError
-    from .robot import Robot
-
     try:
         return Robot.from_urdf(urdf, inertia_check=inertia_check)
     except ActuationError as exc:
@@ -510,8 +509,6 @@ def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]]
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    from .analysis.tuning import tune_gains
-
     robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     q_star = _resolved_q_star(args, robot)
     try:
@@ -550,9 +547,6 @@ def _cmd_tune(args: argparse.Namespace) -> int:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    from .controller import PIDPBC
-    from .simulation import simulate
-
     robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     gains = _parse_gains(args.gains)
     out = _output_dir(args.out)
@@ -617,8 +611,6 @@ def _simulate_json(
 ) -> dict[str, Any]:
     """``simulate --json``: the run's outcome as the two summary lines give it, and the
     files written (JSON numbers; NaN and infinities as null)."""
-    from .reports import jsonable
-
     conv = traj.convergence()
     names = traj.coordinate_names
     return jsonable(
@@ -655,8 +647,6 @@ def _simulate_json(
 def _cmd_equilibria(args: argparse.Namespace) -> int:
     """``pidpbc equilibria``: the assignable equilibria and their type, or the one nearest to
     ``--near``."""
-    from .analysis.equilibria import equilibria, nearest_equilibrium
-
     robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     q_a = None if args.q_a is None else _vector(args.q_a, robot.m, "--q-a")
     tol = DEFAULT_EQUILIBRIUM_TOLERANCE if args.equilibrium_tol is None else args.equilibrium_tol
@@ -673,9 +663,6 @@ def _cmd_equilibria(args: argparse.Namespace) -> int:
 
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The paper's Sec. 6.2 example end to end, on the bundled inclined cart-pendulum."""
-    from .assumptions import check_assumptions
-    from .scenarios import SEC_6_2
-
     out = _output_dir(args.out)
     robot = SEC_6_2.robot()
     print("== Assumption report (Romero et al. 2018, A1-A4, A6, A8, A9)")

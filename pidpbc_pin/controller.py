@@ -50,6 +50,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _equilibrium, _kernels, law, validation
+from .assumptions import check_assumptions
 from .errors import (
     ConfigurationError,
     EquilibriumError,
@@ -531,8 +532,6 @@ class PIDPBC:
         """
         report = self.report
         if report is None:
-            from .assumptions import check_assumptions
-
             report = check_assumptions(
                 self.robot, samples=CLASS_CHECK_SAMPLES, seed=0, tolerance=self.assumption_tol
             )

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .controller import PIDPBC, Gains
+from .models import load_model
+from .simulation import simulate
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -78,8 +80,6 @@ class Scenario:
 
     def robot(self) -> Robot:
         """A fresh copy of the bundled robot (:func:`pidpbc_pin.load_model`)."""
-        from .models import load_model
-
         return load_model(self.model)
 
     def controller(
@@ -96,8 +96,6 @@ class Scenario:
         ``options`` go to :func:`pidpbc_pin.simulate` (``n_out``, ``engine``, ...).
 
         ``controller`` is anything the engine accepts (:class:`pidpbc_pin.Controller`)."""
-        from .simulation import simulate
-
         return simulate(
             controller,
             np.array(self.q0, dtype=float),

@@ -17,8 +17,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .. import validation
+from ..assumptions import IN_CLASS, check_assumptions
 from ..errors import ActuationError, ConfigurationError, PidPbcError
+from ..models import bundled_models, load_model
 from ..reports import Result, Table, jsonable
+from ..robot import Robot
 
 if TYPE_CHECKING:
     from ..assumptions import AssumptionReport
@@ -186,9 +190,6 @@ def subset_count(joints: int, max_actuated: int) -> int:
 def _base_robot(urdf_or_robot: Robot | str | os.PathLike[str]) -> Robot:
     """A Robot of the mechanism (with any actuation) from a Robot, a bundled model name, a
     URDF path or an XML string."""
-    from ..models import bundled_models, load_model
-    from ..robot import Robot
-
     if isinstance(urdf_or_robot, Robot):
         return urdf_or_robot
     if isinstance(urdf_or_robot, os.PathLike):
@@ -219,8 +220,6 @@ def _base_robot(urdf_or_robot: Robot | str | os.PathLike[str]) -> Robot:
 def _with_actuation(base: Robot, actuated: Sequence[str]) -> Robot:
     import pinocchio as pin
 
-    from ..robot import Robot
-
     return Robot(
         pin.Model(base.model),
         list(actuated),
@@ -240,8 +239,6 @@ def _choice(
     seed: int,
     domain: Mapping[str, Sequence[float]] | None,
 ) -> ActuationChoice:
-    from ..assumptions import IN_CLASS, check_assumptions
-
     nan = float("nan")
     try:
         robot = _with_actuation(base, actuated)
@@ -316,8 +313,6 @@ def find_actuations(
             count and how to narrow it), a bad ``max_actuated``, ``candidates`` or
             ``domain``, fewer than two movable joints.
     """
-    from .. import validation
-
     samples = validation.samples(samples)
     seed = validation.seed(seed)
     base = _base_robot(urdf_or_robot)

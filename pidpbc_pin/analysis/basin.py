@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .. import validation
+from ..batch import simulate_many
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
 from ._types import GridLike
@@ -407,8 +408,6 @@ def basin_map(
             values), ``t_final`` or ``tolerance``, or what ``simulate_many`` refuses.
         ActuationError: the grid names a coordinate the robot does not have.
     """
-    from ..batch import simulate_many
-
     robot = getattr(ctrl, "robot", None)
     if robot is None or not hasattr(robot, "coordinate_names") or not hasattr(ctrl, "q_star"):
         raise ConfigurationError(

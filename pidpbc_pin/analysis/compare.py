@@ -31,12 +31,15 @@ from typing import TYPE_CHECKING, Any, TypedDict, cast
 import numpy as np
 
 from .. import _progress, validation
+from ..batch import simulate_many
 from ..errors import ConfigurationError, PidPbcError
+from ..models import MODELS, load_model, urdf_path
 from ..reports import Result, Table
+from ..robot import Robot
 from ..simulation import CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION
 from ._types import DomainLike, GridLike, NoiseLike
 from .basin import BasinMap, basin_map
-from .region import RegionEstimate
+from .region import RegionEstimate, region_of_attraction
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -264,9 +267,6 @@ def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
     robot every link's mass and inertia tensor in its URDF is scaled instead (lengths kept).
     """
     from dataclasses import fields
-
-    from ..models import MODELS, load_model, urdf_path
-    from ..robot import Robot
 
     if not error:
         return []
@@ -575,8 +575,6 @@ def _converged(traj: Trajectory | None, tolerance: float) -> bool:
 
 
 def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns:
-    from ..batch import simulate_many
-
     runs = simulate_many(
         ctrl, sc.q0, t_final=t_final, n_out=1001, keep_trajectories=True, n_jobs=sc.n_jobs
     )
@@ -610,8 +608,6 @@ def _perturbations(
     robot: RobotLike, sc: Scenarios, limit: np.ndarray | None
 ) -> list[tuple[str, str, _Options]]:
     """(kind, label, simulate keywords) of each robustness run per nominal start."""
-    from ..robot import Robot
-
     out: list[tuple[str, str, _Options]] = []
     if sc.plants is not None:
         plants = [(str(i), plant) for i, plant in enumerate(sc.plants)]
@@ -649,8 +645,6 @@ def _perturbations(
 def _robust(
     ctrl: Controller, sc: Scenarios, perts: list[tuple[str, str, _Options]], t_final: float
 ) -> tuple[list[str], list[str], list[bool]]:
-    from ..batch import simulate_many
-
     kinds, labels, options, q0s = [], [], [], []
     for i, q0 in enumerate(sc.q0):
         for kind, label, kw in perts:
@@ -688,8 +682,6 @@ def _row(
 ) -> tuple[
     ComparisonRow, RegionEstimate | None, BasinMap | None, tuple[tuple[str, ...], tuple[bool, ...]]
 ]:
-    from .region import region_of_attraction
-
     t_final, decay, how = span
     notes: list[str] = [] if sc.horizon == "fixed" else [f"horizon: {how}"]
     region = None

@@ -48,6 +48,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _progress, law, validation
+from ..controller import PIDPBC
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, domain_text, evidence, evidence_text
 from ._types import Box, DomainLike
@@ -1200,8 +1201,6 @@ def region_of_attraction(
         isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
     ):
         raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
-    from ..controller import PIDPBC
-
     robot = getattr(ctrl, "robot", None)
     if robot is None:
         raise ConfigurationError(

@@ -37,8 +37,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _progress, validation
+from ..assumptions import check_assumptions, energy_scale
+from ..controller import PIDPBC, Gains
 from ..errors import ConfigurationError, GainError, PidPbcError
 from ..reports import Result, domain_text, evidence
+from ..robot import Robot
+from ..simulation import simulate
 from ._types import DomainLike
 from .region import (
     DET_MARGIN,
@@ -163,9 +167,6 @@ def nominal_run(
     region to use (default: :func:`region_of_attraction` of ``ctrl`` on ``domain`` with
     512 samples). The run is ``pp.simulate`` with tight tolerances.
     """
-    from ..robot import Robot
-    from ..simulation import simulate
-
     robot = getattr(ctrl, "robot", None)
     if not isinstance(robot, Robot) or not hasattr(ctrl, "q_star"):
         raise ConfigurationError(
@@ -508,8 +509,6 @@ def _problem(
 
 def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Gains:
     """Gains (k_e = 1, k_a = +-1) from the log10-magnitudes x = (|k_u|, K_P, K_I, K_D)."""
-    from ..controller import Gains
-
     k = m if diagonal else 1
 
     def mat(v: np.ndarray) -> GainValue:
@@ -632,8 +631,6 @@ class _Objective:
         return val
 
     def _evaluate(self, x: np.ndarray) -> float:
-        from ..controller import PIDPBC
-
         p = self.p
         try:
             g = self.gains(x)
@@ -718,8 +715,6 @@ def _sign_of_keku(robot: Robot, q_star: np.ndarray) -> float:
     Raises:
         GainError: V_u flat along a direction at q_u*, or a saddle: no gains satisfy A7.
     """
-    from ..assumptions import energy_scale
-
     s = robot.s
     Hu = robot.potential_hessian(q_star)[:s, :s]
     lam, vec = np.linalg.eigh(0.5 * (Hu + Hu.T))
@@ -1341,10 +1336,6 @@ def tune_gains(
             a torque limit no gains keep anywhere on the domain).
         ConfigurationError: bad arguments.
     """
-    from ..assumptions import check_assumptions
-    from ..controller import PIDPBC, Gains
-    from ..robot import Robot
-
     t0 = time.perf_counter()
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
@@ -1476,8 +1467,6 @@ def _limited_search(
 def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
     """The GainError for a torque limit that no gains keep anywhere useful: the limit and
     the torque the best gains need at rest at the domain's sample nearest q*."""
-    from ..controller import PIDPBC
-
     robot = p.robot
     lo, hi = p.bank_box
     scale = np.where(hi > lo, (hi - lo) / 2.0, 1.0)
@@ -1514,8 +1503,6 @@ def _result(
     search: DomainSearch | None = None,
 ) -> TuningResult:
     """The TuningResult for the final gains: controller, poles, GainReport, region, run."""
-    from ..controller import PIDPBC
-
     robot, box = p.robot, p.bank_box
     ctrl = PIDPBC(robot, gains, p.q_star, p.cancel, _report=p.report)
     rate, poles = decay_rate(ctrl)
@@ -1592,8 +1579,6 @@ class _Mix:
         )
 
     def _terms(self, x: np.ndarray) -> tuple[float, float, float] | None:
-        from ..controller import PIDPBC
-
         p = self.obj.p
         self.evaluations += 1
         _progress.advance()
@@ -1612,8 +1597,6 @@ class _Mix:
 
     def run(self, x0: np.ndarray) -> Gains:
         from scipy.optimize import minimize
-
-        from ..controller import PIDPBC
 
         p = self.obj.p
         try:

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 import pinocchio as pin
 
+from .._kernels_numba import rk4_finish, rk4_gather, rk4_stage
 from ..errors import GainError, PidPbcError
 from .closed_loop import ClosedLoop, NonFinite, Stop, finite
 from .options import MAX_FIXED_STEP, fmt
@@ -174,8 +175,6 @@ class _FixedStep:
     def _make_fast(self) -> Callable[[FloatArray, float], FloatArray]:
         """The step of :meth:`step` on ``pin.aba`` with its arithmetic compiled
         (:mod:`pidpbc_pin._kernels_numba`)."""
-        from .._kernels_numba import rk4_finish, rk4_gather, rk4_stage
-
         loop, p = self.loop, self.loop.plant
         n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
         inv, idx = p.permutation if p.permutation is not None else (np.arange(n), np.arange(n))

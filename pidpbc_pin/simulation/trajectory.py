@@ -23,6 +23,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
+from .._files import atomic_write, check_output_path, read_npz
 from ..errors import ConfigurationError, ExtraUnavailable
 
 if TYPE_CHECKING:
@@ -605,8 +606,6 @@ class Trajectory:
             ConfigurationError: ``path`` empty, a folder, or in a missing or unwritable
                 folder (checked before writing).
         """
-        from .._files import atomic_write, check_output_path
-
         path = check_output_path(path, "path")
         if not path.endswith(".npz") and not _is_stream(path):
             path += ".npz"
@@ -649,8 +648,6 @@ class Trajectory:
                 more memory than there is, or is an archive of something else (keys or
                 shapes not those of a trajectory).
         """
-        from .._files import read_npz
-
         with read_npz(path, "path", required=_NPZ_REQUIRED, max_bytes=max_bytes) as (f, fail):
             kw: dict[str, Any] = {n: (f[n] if n in f else None) for n in cls._ARRAYS}
             _check_npz_shapes(kw, fail)
@@ -713,8 +710,6 @@ class Trajectory:
         Values are written with 17 significant digits (float64 round trip). The file is
         written to a temporary name beside ``path`` and renamed when complete.
         """
-        from .._files import atomic_write
-
         cols = self.columns()
         with atomic_write(path, "w", argument="path", newline="") as f:
             w = csv.writer(f)

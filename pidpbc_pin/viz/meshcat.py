@@ -49,6 +49,7 @@ from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeAlias, TypedDict,
 
 import numpy as np
 
+from .._files import atomic_write, check_output_path
 from ..errors import (
     ConfigurationError,
     FrameBudgetWarning,
@@ -56,6 +57,8 @@ from ..errors import (
     NotSelfContained,
     PidPbcError,
 )
+from ..robot import Robot
+from ..validation import number, vector
 
 if TYPE_CHECKING:
     import types
@@ -357,8 +360,6 @@ class CameraView:
     fov_deg: float | None = None
 
     def __post_init__(self) -> None:
-        from ..validation import number, vector
-
         target = tuple(float(x) for x in vector("camera target", self.target, 3))
         position = tuple(float(x) for x in vector("camera position", self.position, 3))
         if np.allclose(target, position):
@@ -530,9 +531,6 @@ def fit_camera(
     Returns:
         The :class:`CameraView`.
     """
-    from ..robot import Robot
-    from ..validation import number, vector
-
     if not isinstance(robot, Robot):
         raise ConfigurationError(
             f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__} {robot!r:.60}"
@@ -859,8 +857,6 @@ def save_html(
         KeyboardInterrupt: Ctrl-C while the page is made or written (seen within a
             :data:`WRITE_CHUNK` slice); no file is left at ``path`` (the old one stays).
     """
-    from .._files import atomic_write, check_output_path
-
     path = check_output_path(path, "path", create_parents=True)  # checked before the work
     parts = _page_parts(
         traj_or_robot, q, t, fps, rate, camera, play, loop, start_time, grid, title, robot,

@@ -44,7 +44,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._files import atomic_write, check_output_path
 from ..errors import ConfigurationError
+from ..robot import Robot
+from ..validation import number
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -209,8 +212,6 @@ def _required(traj: TrajectoryLike, field: str, ndim: int) -> FloatArray:
 
 
 def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
-    from ..robot import Robot
-
     if robot is not None and not isinstance(robot, Robot):
         raise ConfigurationError(
             f"robot must be a pidpbc_pin.Robot or None, got {type(robot).__name__} {robot!r:.60}"
@@ -793,8 +794,6 @@ def plot_lyapunov(
     Raises:
         ConfigurationError: no Lyapunov-type signal, a bad tolerance, or ``ax`` not Axes.
     """
-    from ..validation import number
-
     rtol = number("rtol", rtol, low=0.0)
     atol = number("atol", atol, low=0.0)
     items, _ = _items([traj], None, robot)
@@ -1002,8 +1001,6 @@ def save_figure(
         ConfigurationError: ``fig`` is not a figure, ``path`` is empty, a folder, in a
             folder that cannot be created or written, or names an unknown format.
     """
-    from .._files import atomic_write, check_output_path
-
     if not hasattr(fig, "savefig") or not hasattr(fig, "canvas"):
         raise ConfigurationError(
             f"fig must be a matplotlib Figure, got {type(fig).__name__} {fig!r:.60}"
