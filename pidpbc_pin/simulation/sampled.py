@@ -18,10 +18,13 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 import pinocchio as pin
 
-from .._kernels_numba import rk4_finish, rk4_gather, rk4_stage
+from .._lazy import LazyModule
 from ..errors import GainError, PidPbcError
 from .closed_loop import ClosedLoop, NonFinite, Stop, finite
 from .options import MAX_FIXED_STEP, fmt
+
+#: the RK4 arithmetic, compiled: imports Numba, so it loads with the first fast step
+_rk4 = LazyModule("pidpbc_pin._kernels_numba")
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
@@ -175,6 +178,7 @@ class _FixedStep:
     def _make_fast(self) -> Callable[[FloatArray, float], FloatArray]:
         """The step of :meth:`step` on ``pin.aba`` with its arithmetic compiled
         (:mod:`pidpbc_pin._kernels_numba`)."""
+        rk4_gather, rk4_stage, rk4_finish = _rk4.rk4_gather, _rk4.rk4_stage, _rk4.rk4_finish
         loop, p = self.loop, self.loop.plant
         n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
         inv, idx = p.permutation if p.permutation is not None else (np.arange(n), np.arange(n))
