@@ -9,6 +9,7 @@ import pytest
 
 import pidpbc_pin as pp
 from pidpbc_pin.analysis.basin import BASIN_OUTCOMES, MAX_GRID_POINTS
+from pidpbc_pin.viz.plots import plot_basin
 
 matplotlib.use("Agg")
 
@@ -118,13 +119,13 @@ def test_plot_overlays_region_and_another_map(paper, lqr):
     a = pp.basin_map(paper, grid, 4.0, n_jobs=1)
     b = pp.basin_map(lqr, grid, 4.0, n_jobs=1)
     region = pp.region_of_attraction(paper, domain={"pendulum": (-0.3, 0.9)}, samples=256)
-    fig = a.plot(region=region, others=[b], labels=["PID-PBC", "LQR"], resolution=15)
+    fig = plot_basin(a, region=region, others=[b], labels=["PID-PBC", "LQR"], resolution=15)
     texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
     assert any(t.startswith("LQR: boundary of its converged points") for t in texts), texts
     assert any(t.startswith("certified region at rest") for t in texts), texts
     assert any(t.startswith("PID-PBC: converged") for t in texts), texts
     line = pp.basin_map(paper, {"cart": [-0.5, 0.0, 0.5]}, 2.0, n_jobs=1)
-    fig1 = line.plot(region=region)
+    fig1 = plot_basin(line, region=region)
     assert [t.get_text() for t in fig1.axes[0].get_yticklabels()] == [line.controller]
 
 
@@ -166,3 +167,14 @@ def test_bad_arguments_are_refused(paper):
 
     with pytest.raises(pp.ConfigurationError, match="basin must be a BasinMap"):
         plot_basin("map")
+
+
+def test_basin_map_plot_is_a_deprecated_shortcut_of_plot_basin(paper):
+    """BasinMap.plot() still draws the map for one release, with a DeprecationWarning that
+    names its replacement (the analysis does not import the viz)."""
+    line = pp.basin_map(paper, {"cart": [-0.5, 0.0, 0.5]}, 1.0, n_jobs=1)
+    with pytest.warns(DeprecationWarning, match=r"plot_basin\(basin"):
+        fig = line.plot()
+    new = plot_basin(line)
+    assert [t.get_text() for t in fig.axes[0].get_yticklabels()] == [line.controller]
+    assert [t.get_text() for t in new.axes[0].get_yticklabels()] == [line.controller]

@@ -17,13 +17,14 @@ and sorts the runs into three outcomes, with a stated criterion:
 This is the *simulated* basin, evidence on finitely many runs of finite length; the
 *certified* region of :func:`~pidpbc_pin.region_of_attraction` is a sub-level set of a
 Lyapunov function, and every one of its states should be ``"converged"`` on a map
-(:meth:`BasinMap.plot` draws both, and another controller's map, on one figure).
+(:func:`pidpbc_pin.viz.plots.plot_basin` draws both, and another controller's map, on one figure).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -31,10 +32,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .. import validation
+from .._lazy import LazyModule
 from ..batch import simulate_many
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
 from ._types import GridLike
+
+#: the plots, for the deprecated :meth:`BasinMap.plot` only (removed next release): loaded
+#: on its first call, never by the analysis itself
+_deprecated_plots = LazyModule("pidpbc_pin.viz.plots")
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -285,10 +291,16 @@ class BasinMap(Result):
         ax: Axes | None = None,
         resolution: int = 25,
     ) -> Figure | SubFigure:
-        """The map drawn with matplotlib (see :func:`pidpbc_pin.viz.plots.plot_basin`)."""
-        from ..viz.plots import plot_basin
-
-        return plot_basin(
+        """Deprecated: draw the map with :func:`pidpbc_pin.viz.plots.plot_basin` (same
+        arguments). The viz sits above the analysis (a result does not import its plots), so
+        this shortcut is kept for one release only, behind a ``DeprecationWarning``."""
+        warnings.warn(
+            "BasinMap.plot() is deprecated and will be removed in the next release: use "
+            "pidpbc_pin.viz.plots.plot_basin(basin, ...)",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return _deprecated_plots.plot_basin(
             self, region=region, others=others, labels=labels, ax=ax, resolution=resolution
         )
 

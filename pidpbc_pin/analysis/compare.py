@@ -787,7 +787,7 @@ def compare(
 
     Returns:
         A :class:`Comparison` (text, HTML in Jupyter, ``to_pandas()``, ``to_dict()``, and
-        the basin maps and regions for :meth:`BasinMap.plot`).
+        the basin maps and regions for :func:`~pidpbc_pin.viz.plots.plot_basin`).
 
     Raises:
         ConfigurationError: no controllers, controllers of different robots, bad labels

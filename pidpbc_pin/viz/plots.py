@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._files import atomic_write, check_output_path
+from ..analysis.basin import BASIN_OUTCOMES, BasinMap
 from ..errors import ConfigurationError
 from ..robot import Robot
 from ..validation import number
@@ -54,7 +55,6 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure, FigureBase, SubFigure
     from numpy.typing import NDArray
 
-    from ..analysis.basin import BasinMap
     from ..analysis.region import RegionEstimate
     from ..protocols import FloatArray, IntArray, TrajectoryLike
     from ..robot import Robot
@@ -1043,8 +1043,6 @@ _OTHER_COLOURS = ("tab:blue", "tab:purple", "tab:brown", "tab:gray")
 
 
 def _check_basin(basin: object, what: str) -> None:
-    from ..analysis.basin import BasinMap
-
     if not isinstance(basin, BasinMap):
         raise ConfigurationError(
             f"{what} must be a BasinMap (from pp.basin_map), got {type(basin).__name__} "
@@ -1086,8 +1084,6 @@ def _draw_basin_2d(
     X, Y = basin.values
     grid = basin.grid()
     xx, yy = np.meshgrid(X, Y, indexing="ij")
-    from ..analysis.basin import BASIN_OUTCOMES
-
     for k, name in enumerate(BASIN_OUTCOMES):
         sel = grid == k
         if np.any(sel):
@@ -1133,8 +1129,6 @@ def _draw_basin_1d(
     region: RegionEstimate | None,
     resolution: int,
 ) -> None:
-    from ..analysis.basin import BASIN_OUTCOMES
-
     maps = [basin, *others]
     for row, bm in enumerate(maps):
         x = bm.values[0]
