@@ -45,7 +45,7 @@ from .errors import PidPbcError
 from .robot import COUPLING_EPSABS, COUPLING_EPSREL, COUPLING_NODES, symmetrize_upper
 
 if TYPE_CHECKING:
-    from .controller import PIDPBC
+    from ._pidpbc_like import PidPbcLike
     from .robot import Robot
 
 __all__ = ["SignalBatch", "coupling_potentials", "pidpbc_diagnostics"]
@@ -82,7 +82,7 @@ class SignalBatch:
 
     def __init__(
         self,
-        ctrl: PIDPBC,
+        ctrl: PidPbcLike,
         q: np.ndarray,
         v: np.ndarray,
         xi: np.ndarray,
@@ -202,10 +202,8 @@ class SignalBatch:
     def torque(self) -> np.ndarray:
         """The control law at every sample (N, m) [N] or [N m]: NaN where it is undefined
         (det K below the floor of ``PIDPBC.check_det``, or the law raises)."""
-        from .controller import PIDPBC, SINGULAR_GAIN_TOLERANCE
-
         ctrl, m = self.ctrl, self.ctrl.robot.m
-        if type(ctrl).evaluate is not PIDPBC.evaluate:  # a subclass with its own law
+        if not ctrl.plain_evaluate:  # a subclass with its own law
             return _per_sample(ctrl, self.q, self.v, self.xi, m)
         if ctrl.derivative == "filtered":
             self._pinocchio_pass(False)
@@ -219,7 +217,7 @@ class SignalBatch:
             return tau
         out = self._kernel(True, at_law=True)
         tau = out[0].copy()
-        floor = SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
+        floor = law.SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
         tau[~(np.abs(out[1]) > floor)] = np.nan  # also catches NaN
         return tau
 
@@ -285,7 +283,9 @@ class SignalBatch:
         return {"H_d": H_d, "U": U}
 
 
-def _per_sample(ctrl: PIDPBC, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int) -> np.ndarray:
+def _per_sample(
+    ctrl: PidPbcLike, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int
+) -> np.ndarray:
     """``ctrl.control`` at every sample (N, m), NaN where it raises."""
     tau = np.empty((len(q), m))
     for k in range(len(q)):
@@ -335,7 +335,7 @@ def _potentials(
 
 
 def _coupling_potential(
-    ctrl: PIDPBC, q: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
+    ctrl: PidPbcLike, q: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
 ) -> np.ndarray:
     """V_N(q_u) at the samples of one constant-set-point segment (N, m).
 
@@ -445,7 +445,7 @@ def _coupling_nodes(
 
 
 def pidpbc_diagnostics(
-    ctrl: PIDPBC,
+    ctrl: PidPbcLike,
     q: np.ndarray,
     v: np.ndarray,
     xi: np.ndarray,

@@ -50,6 +50,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import _equilibrium, _kernels, law, validation
+from ._diagnostics import SignalBatch, pidpbc_diagnostics
 from .assumptions import check_assumptions
 from .errors import (
     ConfigurationError,
@@ -61,6 +62,7 @@ from .errors import (
     full_precision,
 )
 from .iosys import controller_iosystem
+from .law import SINGULAR_GAIN_TOLERANCE
 from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR, Robot
 
@@ -68,7 +70,6 @@ if TYPE_CHECKING:
     from control import NonlinearIOSystem
     from numpy.typing import ArrayLike
 
-    from ._diagnostics import SignalBatch
     from .analysis.linearize import Linearization
     from .assumptions import AssumptionReport
     from .discrete import DiscretePIDPBC, TorqueLimits
@@ -103,8 +104,6 @@ __all__ = [
 #: [nabvu1]).
 EQUILIBRIUM_TOLERANCE = 1e-8
 
-#: Relative threshold under which |det K(q_u)| counts as singular in :meth:`PIDPBC.torque`.
-SINGULAR_GAIN_TOLERANCE = 1e-12
 
 #: Relative tolerance of the symmetry of a gain matrix and of the semi-definiteness of K_D
 #: (relative to its largest entry or eigenvalue, at least 1).
@@ -1166,6 +1165,13 @@ class PIDPBC:
             plain = self.__dict__["_plain"] = type(self).evaluate is PIDPBC.evaluate
         return plain
 
+    @property
+    def plain_evaluate(self) -> bool:
+        """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
+        :mod:`pidpbc_pin.law`), False for a subclass that overrides it: the diagnostics then
+        evaluate the law sample by sample through :meth:`control`."""
+        return self._plain_evaluate
+
     def stop_margin(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float:
         """det K(q_u) (the engine stops where it falls, relative to its initial value).
 
@@ -1415,8 +1421,6 @@ class PIDPBC:
         (33) [tilhd] with eq. (34) [vdph], U eq. (28) [u]
         (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
-        from ._diagnostics import pidpbc_diagnostics
-
         return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
 
     # ------------------------------------------------------------------ linearisation
@@ -1488,8 +1492,6 @@ class PIDPBC:
         of :meth:`control`), ``acceleration(force)`` of the model and ``values(names, tau)``
         (the fields of :meth:`diagnostics`); see :class:`pidpbc_pin._diagnostics.SignalBatch`.
         """
-        from ._diagnostics import SignalBatch
-
         return SignalBatch(self, q, v, xi, aux, period)
 
     def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:

@@ -66,6 +66,7 @@ import numpy as np
 
 __all__ = [
     "HEAD",
+    "SINGULAR_GAIN_TOLERANCE",
     "acceleration",
     "compile_function",
     "coupling",
@@ -94,6 +95,10 @@ __all__ = [
     "torque",
     "workspace",
 ]
+
+#: Relative threshold under which |det K(q_u)| counts as singular (``PIDPBC.torque``,
+#: ``PIDPBC.check_det``, the recorded signals): |det K| <= tol |k_e|^m.
+SINGULAR_GAIN_TOLERANCE = 1e-12
 
 #: Entries of the parameter array before the gains: s, cancel, ke, ka, ku, det floor, a.
 HEAD = 7
