@@ -38,11 +38,12 @@ import numpy as np
 import pinocchio as pin
 
 from . import law
+from . import robot as _robot
 from ._mapped import calls as _calls
 from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
 from .errors import PidPbcError
-from .robot import COUPLING_EPSABS, COUPLING_EPSREL, COUPLING_NODES, symmetrize_upper
+from .robot import symmetrize_upper
 
 if TYPE_CHECKING:
     from ._pidpbc_like import PidPbcLike
@@ -382,7 +383,7 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     qu = q_u if rows is None else q_u[rows]
     if len(qu) == 0:
         return np.zeros((N, m))
-    ts, ws, bounds = _coupling_nodes(COUPLING_NODES)
+    ts, ws, bounds = _coupling_nodes(_robot.COUPLING_NODES)
     nodes = np.multiply.outer(ts, qu).reshape(-1, s)  # t q_u, node-major
     if robot.has_continuous_joints:
         Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
@@ -401,7 +402,10 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     coarse, fine = (
         np.linalg.solve(m_aa, np.add.accumulate(terms[a:b], axis=0)[-1].T).T for a, b in bounds
     )
-    ok = (np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine)).all(1)
+    # read at the call: the tolerances are module settings of pidpbc_pin.robot
+    ok = (
+        np.abs(fine - coarse) <= _robot.COUPLING_EPSABS + _robot.COUPLING_EPSREL * np.abs(fine)
+    ).all(1)
     if rows is None and ok.all():
         return np.ascontiguousarray(fine)
     out = np.zeros((N, m))

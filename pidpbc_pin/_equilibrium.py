@@ -58,11 +58,16 @@ import numpy as np
 
 from .robot import SCALE_FLOOR, Robot
 
+#: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. (25)
+#: [nabvu1]).
+EQUILIBRIUM_TOLERANCE = 1e-8
+
 if TYPE_CHECKING:
     from .protocols import FloatArray, IntArray
 
 __all__ = [
     "DEDUP_TOL",
+    "EQUILIBRIUM_TOLERANCE",
     "GRID_MIN_POINTS",
     "HESSIAN_ZERO_RTOL",
     "LIMIT_SLACK",

@@ -1,14 +1,18 @@
 """What the modules below the controller read of a PID-PBC: the diagnostics
-(:mod:`pidpbc_pin._diagnostics`) take the controller as a parameter typed by
-:class:`PidPbcLike` and never import :mod:`pidpbc_pin.controller`, which imports them (its
-:meth:`~pidpbc_pin.PIDPBC.diagnostics` and :meth:`~pidpbc_pin.PIDPBC.signal_batch` are
-one-line shortcuts). A :class:`~pidpbc_pin.PIDPBC` is one."""
+(:mod:`pidpbc_pin._diagnostics`), the stepper (:mod:`pidpbc_pin.discrete`) and the closed-loop
+linearisation (:mod:`pidpbc_pin.linearization`) take the
+controller as a parameter typed by :class:`PidPbcLike` and never import
+:mod:`pidpbc_pin.controller`, which imports them (its :meth:`~pidpbc_pin.PIDPBC.diagnostics`,
+:meth:`~pidpbc_pin.PIDPBC.signal_batch`, :meth:`~pidpbc_pin.PIDPBC.discrete`,
+:meth:`~pidpbc_pin.PIDPBC.linearize` and :meth:`~pidpbc_pin.PIDPBC.poles` are one-line
+shortcuts). A :class:`~pidpbc_pin.PIDPBC` is one."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Literal, Protocol, runtime_checkable
 
 if TYPE_CHECKING:
+    import numpy as np
     from numpy.typing import ArrayLike
 
     from .protocols import FloatArray
@@ -29,7 +33,10 @@ class GainsLike(Protocol):
     @property
     def ku(self) -> float: ...
 
+    def output_matrix(self, X: FloatArray) -> FloatArray: ...
 
+
+@runtime_checkable
 class PidPbcLike(Protocol):
     """The parameters and the law of a PID-PBC (:class:`~pidpbc_pin.PIDPBC`): gains, set
     point, the law's packed parameters and the protocol's ``control``."""
@@ -38,6 +45,9 @@ class PidPbcLike(Protocol):
 
     @property
     def gains(self) -> GainsLike: ...
+
+    @property
+    def KP(self) -> FloatArray: ...
 
     @property
     def KI(self) -> FloatArray: ...
@@ -75,3 +85,39 @@ class PidPbcLike(Protocol):
     def control(
         self, q: ArrayLike, v: ArrayLike, xi: ArrayLike
     ) -> tuple[FloatArray, FloatArray]: ...
+
+    @property
+    def filter_a(self) -> float: ...
+
+    @property
+    def filter_b(self) -> float: ...
+
+    def nonlinear_gain(self, q: ArrayLike) -> FloatArray: ...
+
+    @property
+    def plain_sampled_update(self) -> bool: ...
+
+    def check_det(self, q: np.ndarray, detK: float) -> None: ...
+
+    def evaluate(
+        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray, float]: ...
+
+    def initial_integrator(self, q: ArrayLike) -> FloatArray: ...
+
+    def initial_filter_state(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray | None: ...
+
+    def integrator_jump(self, q_star_new: ArrayLike) -> FloatArray: ...
+
+    def with_setpoint(
+        self, q_star: ArrayLike | Literal["nearest"], *, q_star_guess: ArrayLike | None = None
+    ) -> PidPbcLike: ...
+
+    def with_form(self, form: str) -> PidPbcLike: ...
+
+    @staticmethod
+    def tustin(z: np.ndarray, y_prev: np.ndarray, y: np.ndarray, period: float) -> np.ndarray: ...
+
+    def sampled_update_unchecked(
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, period: float, memory: FloatArray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...

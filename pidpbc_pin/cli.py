@@ -56,9 +56,9 @@ import numpy as np
 
 from . import __version__, models
 from ._files import atomic_path
+from .analysis import tuning
 from .analysis.actuations import find_actuations
 from .analysis.equilibria import equilibria, nearest_equilibrium
-from .analysis.tuning import tune_gains
 from .assumptions import check_assumptions
 from .controller import PIDPBC, Gains
 from .errors import (
@@ -512,7 +512,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     q_star = _resolved_q_star(args, robot)
     try:
-        res = tune_gains(
+        res = tuning.tune_gains(
             robot,
             q_star,
             domain=_parse_domain(args.domain),

@@ -51,7 +51,9 @@ import pinocchio as pin
 
 from . import _equilibrium, _kernels, law, validation
 from ._diagnostics import SignalBatch, pidpbc_diagnostics
+from ._equilibrium import EQUILIBRIUM_TOLERANCE
 from .assumptions import check_assumptions
+from .discrete import DiscretePIDPBC
 from .errors import (
     ConfigurationError,
     EquilibriumError,
@@ -63,6 +65,7 @@ from .errors import (
 )
 from .iosys import controller_iosystem
 from .law import SINGULAR_GAIN_TOLERANCE
+from .linearization import Linearization, closed_loop_linearization
 from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR, Robot
 
@@ -70,9 +73,8 @@ if TYPE_CHECKING:
     from control import NonlinearIOSystem
     from numpy.typing import ArrayLike
 
-    from .analysis.linearize import Linearization
     from .assumptions import AssumptionReport
-    from .discrete import DiscretePIDPBC, TorqueLimits
+    from .discrete import TorqueLimits
     from .protocols import ComplexArray, DomainLike, FloatArray
 
     #: ``control_unchecked(q, v, xi) -> (tau, xi_dot)``
@@ -99,10 +101,6 @@ __all__ = [
     "SINGULAR_GAIN_TOLERANCE",
     "VD_RTOL",
 ]
-
-#: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. (25)
-#: [nabvu1]).
-EQUILIBRIUM_TOLERANCE = 1e-8
 
 
 #: Relative tolerance of the symmetry of a gain matrix and of the semi-definiteness of K_D
@@ -1172,6 +1170,16 @@ class PIDPBC:
         evaluate the law sample by sample through :meth:`control`."""
         return self._plain_evaluate
 
+    @property
+    def plain_sampled_update(self) -> bool:
+        """True where the sampled-data tick (:meth:`evaluate`, :meth:`sampled_update`,
+        :meth:`sampled_update_unchecked`) is PIDPBC's own: the stepper then reuses the tick's
+        Pinocchio terms for its clamp."""
+        return all(
+            getattr(type(self), name) is getattr(PIDPBC, name)
+            for name in ("evaluate", "sampled_update", "sampled_update_unchecked")
+        )
+
     def stop_margin(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float:
         """det K(q_u) (the engine stops where it falls, relative to its initial value).
 
@@ -1433,8 +1441,6 @@ class PIDPBC:
         from Pinocchio's ABA and gravity derivatives. Returns a
         :class:`~pidpbc_pin.analysis.linearize.Linearization`.
         """
-        from .analysis.linearize import closed_loop_linearization
-
         return closed_loop_linearization(self)
 
     def poles(self) -> ComplexArray:
@@ -1475,8 +1481,6 @@ class PIDPBC:
         saturation ``torque_limits`` and anti-windup; see
         :class:`~pidpbc_pin.discrete.DiscretePIDPBC`.
         """
-        from .discrete import DiscretePIDPBC
-
         return DiscretePIDPBC(self, dt, torque_limits=torque_limits, anti_windup=anti_windup)
 
     def signal_batch(

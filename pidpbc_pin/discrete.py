@@ -62,12 +62,12 @@ import numpy as np
 import pinocchio as pin
 
 from . import law, validation
+from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-    from .controller import PIDPBC
     from .protocols import FloatArray
     from .robot import Robot
 
@@ -86,7 +86,7 @@ ANTI_WINDUP = ("conditional", None)
 DT_RANGE = (1e-6, 10.0)
 
 
-def _private_controller(ctrl: PIDPBC) -> PIDPBC:
+def _private_controller(ctrl: PidPbcLike) -> PidPbcLike:
     """A shallow copy of ``ctrl`` in the integrator form (the stepper integrates z1 whatever
     the form of ``ctrl``), without its evaluation caches, whose robot has private copies of
     every ``pin.Data``."""
@@ -171,15 +171,13 @@ class DiscretePIDPBC:
 
     def __init__(
         self,
-        controller: PIDPBC,
+        controller: PidPbcLike,
         dt: float,
         *,
         torque_limits: TorqueLimits = None,
         anti_windup: str | None = "conditional",
     ) -> None:
-        from .controller import PIDPBC
-
-        if not isinstance(controller, PIDPBC):
+        if not isinstance(controller, PidPbcLike):
             raise ConfigurationError(
                 f"controller must be a pidpbc_pin.PIDPBC, got {type(controller).__name__}"
             )
@@ -202,10 +200,7 @@ class DiscretePIDPBC:
         law.load()
         # PIDPBC's own tick (exact derivative, integrator form) runs crba, Coriolis and gravity
         # at the tick's state on the private data: the clamp reads them back, no second pass
-        self._reuse_terms = self._fast and all(
-            getattr(type(self._ctrl), name) is getattr(PIDPBC, name)
-            for name in ("evaluate", "sampled_update", "sampled_update_unchecked")
-        )
+        self._reuse_terms = self._fast and self._ctrl.plain_sampled_update
         self._started = False
         self.ticks = 0
         self.saturated = False
@@ -225,7 +220,7 @@ class DiscretePIDPBC:
         )
 
     @property
-    def controller(self) -> PIDPBC:
+    def controller(self) -> PidPbcLike:
         """The (private copy of the) controller of the set point in force."""
         return self._ctrl
 
