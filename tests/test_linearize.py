@@ -397,5 +397,9 @@ def test_sec61_poles_are_the_roots_of_the_determinant(gains):
 
 
 def test_docstring_examples_run():
-    result = doctest.testmod(linmod, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
+    # the code lives in pidpbc_pin.linearization (below the controller); the analysis name
+    # re-exports the same objects
+    impl = importlib.import_module("pidpbc_pin.linearization")
+    assert all(getattr(linmod, name) is getattr(impl, name) for name in linmod.__all__)
+    result = doctest.testmod(impl, optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     assert result.attempted > 0 and result.failed == 0, result
