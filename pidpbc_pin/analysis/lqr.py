@@ -29,14 +29,17 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike
 
 from .. import _kernels, law
+from .._lazy import LazyModule
 from ..errors import ConfigurationError, GainError, UnstabilisableError
 from ..iosys import controller_iosystem
 from ..robot import Robot
 from .linearize import Linearization, linearize
+
+#: scipy.linalg (0.5-0.7 s to import), loaded with the first Riccati solve
+_linalg = LazyModule("scipy.linalg")
 
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
@@ -230,7 +233,7 @@ class LQR:
         self.R = _weight("R", 1.0 if R is None else R, m, strict=True)
         _check_stabilisable(lin, self.Q)
         try:
-            P = scipy.linalg.solve_continuous_are(lin.A, lin.B, self.Q, self.R)
+            P = _linalg.solve_continuous_are(lin.A, lin.B, self.Q, self.R)
         except (np.linalg.LinAlgError, ValueError) as exc:  # the PBH tests missed a case
             raise GainError(
                 f"the Riccati equation has no stabilising solution for these weights: {exc}"
