@@ -1437,9 +1437,9 @@ class PIDPBC:
 
         State (q, qdot, z1), plus z2 with the filtered derivative; both variants, whatever
         the simulation :attr:`form` (``.reduced()`` is the static form). See
-        :func:`pidpbc_pin.analysis.linearize.closed_loop_linearization` for the derivation
+        :func:`pidpbc_pin.linearization.closed_loop_linearization` for the derivation
         from Pinocchio's ABA and gravity derivatives. Returns a
-        :class:`~pidpbc_pin.analysis.linearize.Linearization`.
+        :class:`~pidpbc_pin.linearization.Linearization`.
         """
         return closed_loop_linearization(self)
 

@@ -1,7 +1,7 @@
 """The LQR baseline: infinite-horizon linear-quadratic regulator on the tangent linearisation.
 
 With the plant linearised at the equilibrium (q*, 0) with its holding torque
-:math:`\\tau^\\star = \\nabla V_a(q^\\star)` (:func:`~pidpbc_pin.analysis.linearize.linearize`),
+:math:`\\tau^\\star = \\nabla V_a(q^\\star)` (:func:`~pidpbc_pin.linearization.linearize`),
 the controller is
 
 .. math::
@@ -195,7 +195,7 @@ class LQR:
     Attributes:
         robot, q_star, tau_star: the model, the set point, the holding torque grad V_a(q*).
         Q, R, P, K: the weights, the CARE solution (2n, 2n) and the gain (m, 2n).
-        linearization: the plant's :class:`~pidpbc_pin.analysis.linearize.Linearization`.
+        linearization: the plant's :class:`~pidpbc_pin.linearization.Linearization`.
 
     The engine's controller protocol: ``state_size`` 0, ``initial_state`` and ``control``
     (tau, empty), set-point changes through :meth:`with_setpoint` (a new CARE at the
