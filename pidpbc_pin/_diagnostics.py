@@ -38,6 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import law
+from . import robot as _robot
 from ._mapped import calls as _calls
 from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
@@ -45,7 +46,7 @@ from .errors import PidPbcError
 from .robot import symmetrize_upper
 
 if TYPE_CHECKING:
-    from .controller import PIDPBC
+    from ._pidpbc_like import PidPbcLike
     from .robot import Robot
 
 __all__ = ["SignalBatch", "coupling_potentials", "pidpbc_diagnostics"]
@@ -82,7 +83,7 @@ class SignalBatch:
 
     def __init__(
         self,
-        ctrl: PIDPBC,
+        ctrl: PidPbcLike,
         q: np.ndarray,
         v: np.ndarray,
         xi: np.ndarray,
@@ -202,10 +203,8 @@ class SignalBatch:
     def torque(self) -> np.ndarray:
         """The control law at every sample (N, m) [N] or [N m]: NaN where it is undefined
         (det K below the floor of ``PIDPBC.check_det``, or the law raises)."""
-        from .controller import PIDPBC, SINGULAR_GAIN_TOLERANCE
-
         ctrl, m = self.ctrl, self.ctrl.robot.m
-        if type(ctrl).evaluate is not PIDPBC.evaluate:  # a subclass with its own law
+        if not ctrl.plain_evaluate:  # a subclass with its own law
             return _per_sample(ctrl, self.q, self.v, self.xi, m)
         if ctrl.derivative == "filtered":
             self._pinocchio_pass(False)
@@ -219,7 +218,7 @@ class SignalBatch:
             return tau
         out = self._kernel(True, at_law=True)
         tau = out[0].copy()
-        floor = SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
+        floor = law.SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
         tau[~(np.abs(out[1]) > floor)] = np.nan  # also catches NaN
         return tau
 
@@ -285,7 +284,9 @@ class SignalBatch:
         return {"H_d": H_d, "U": U}
 
 
-def _per_sample(ctrl: PIDPBC, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int) -> np.ndarray:
+def _per_sample(
+    ctrl: PidPbcLike, q: np.ndarray, v: np.ndarray, xi: np.ndarray, m: int
+) -> np.ndarray:
     """``ctrl.control`` at every sample (N, m), NaN where it raises."""
     tau = np.empty((len(q), m))
     for k in range(len(q)):
@@ -335,7 +336,7 @@ def _potentials(
 
 
 def _coupling_potential(
-    ctrl: PIDPBC, q: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
+    ctrl: PidPbcLike, q: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
 ) -> np.ndarray:
     """V_N(q_u) at the samples of one constant-set-point segment (N, m).
 
@@ -375,8 +376,6 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     Each rule's sum runs over its nodes in order, :math:`((w_0 f_0 + w_1 f_1) + w_2 f_2)
     + \\dots` (``np.add.accumulate``, sequential by definition).
     """
-    from .robot import COUPLING_EPSABS, COUPLING_EPSREL, COUPLING_NODES
-
     q_u = np.asarray(q_u, dtype=float)
     N, s, n, m = len(q_u), robot.s, robot.n, robot.m
     nonzero = (q_u != 0.0).any(1)
@@ -384,7 +383,7 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     qu = q_u if rows is None else q_u[rows]
     if len(qu) == 0:
         return np.zeros((N, m))
-    ts, ws, bounds = _coupling_nodes(COUPLING_NODES)
+    ts, ws, bounds = _coupling_nodes(_robot.COUPLING_NODES)
     nodes = np.multiply.outer(ts, qu).reshape(-1, s)  # t q_u, node-major
     if robot.has_continuous_joints:
         Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
@@ -403,7 +402,10 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     coarse, fine = (
         np.linalg.solve(m_aa, np.add.accumulate(terms[a:b], axis=0)[-1].T).T for a, b in bounds
     )
-    ok = (np.abs(fine - coarse) <= COUPLING_EPSABS + COUPLING_EPSREL * np.abs(fine)).all(1)
+    # read at the call: the tolerances are module settings of pidpbc_pin.robot
+    ok = (
+        np.abs(fine - coarse) <= _robot.COUPLING_EPSABS + _robot.COUPLING_EPSREL * np.abs(fine)
+    ).all(1)
     if rows is None and ok.all():
         return np.ascontiguousarray(fine)
     out = np.zeros((N, m))
@@ -447,7 +449,7 @@ def _coupling_nodes(
 
 
 def pidpbc_diagnostics(
-    ctrl: PIDPBC,
+    ctrl: PidPbcLike,
     q: np.ndarray,
     v: np.ndarray,
     xi: np.ndarray,

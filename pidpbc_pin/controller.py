@@ -50,6 +50,10 @@ import numpy as np
 import pinocchio as pin
 
 from . import _equilibrium, _kernels, law, validation
+from ._diagnostics import SignalBatch, pidpbc_diagnostics
+from ._equilibrium import EQUILIBRIUM_TOLERANCE
+from .assumptions import check_assumptions
+from .discrete import DiscretePIDPBC
 from .errors import (
     ConfigurationError,
     EquilibriumError,
@@ -60,6 +64,8 @@ from .errors import (
     full_precision,
 )
 from .iosys import controller_iosystem
+from .law import SINGULAR_GAIN_TOLERANCE
+from .linearization import Linearization, closed_loop_linearization
 from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR, Robot
 
@@ -67,10 +73,8 @@ if TYPE_CHECKING:
     from control import NonlinearIOSystem
     from numpy.typing import ArrayLike
 
-    from ._diagnostics import SignalBatch
-    from .analysis.linearize import Linearization
     from .assumptions import AssumptionReport
-    from .discrete import DiscretePIDPBC, TorqueLimits
+    from .discrete import TorqueLimits
     from .protocols import ComplexArray, DomainLike, FloatArray
 
     #: ``control_unchecked(q, v, xi) -> (tau, xi_dot)``
@@ -98,12 +102,6 @@ __all__ = [
     "VD_RTOL",
 ]
 
-#: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. (25)
-#: [nabvu1]).
-EQUILIBRIUM_TOLERANCE = 1e-8
-
-#: Relative threshold under which |det K(q_u)| counts as singular in :meth:`PIDPBC.torque`.
-SINGULAR_GAIN_TOLERANCE = 1e-12
 
 #: Relative tolerance of the symmetry of a gain matrix and of the semi-definiteness of K_D
 #: (relative to its largest entry or eigenvalue, at least 1).
@@ -531,8 +529,6 @@ class PIDPBC:
         """
         report = self.report
         if report is None:
-            from .assumptions import check_assumptions
-
             report = check_assumptions(
                 self.robot, samples=CLASS_CHECK_SAMPLES, seed=0, tolerance=self.assumption_tol
             )
@@ -1167,6 +1163,23 @@ class PIDPBC:
             plain = self.__dict__["_plain"] = type(self).evaluate is PIDPBC.evaluate
         return plain
 
+    @property
+    def plain_evaluate(self) -> bool:
+        """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
+        :mod:`pidpbc_pin.law`), False for a subclass that overrides it: the diagnostics then
+        evaluate the law sample by sample through :meth:`control`."""
+        return self._plain_evaluate
+
+    @property
+    def plain_sampled_update(self) -> bool:
+        """True where the sampled-data tick (:meth:`evaluate`, :meth:`sampled_update`,
+        :meth:`sampled_update_unchecked`) is PIDPBC's own: the stepper then reuses the tick's
+        Pinocchio terms for its clamp."""
+        return all(
+            getattr(type(self), name) is getattr(PIDPBC, name)
+            for name in ("evaluate", "sampled_update", "sampled_update_unchecked")
+        )
+
     def stop_margin(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float:
         """det K(q_u) (the engine stops where it falls, relative to its initial value).
 
@@ -1416,8 +1429,6 @@ class PIDPBC:
         (33) [tilhd] with eq. (34) [vdph], U eq. (28) [u]
         (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
-        from ._diagnostics import pidpbc_diagnostics
-
         return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
 
     # ------------------------------------------------------------------ linearisation
@@ -1426,12 +1437,10 @@ class PIDPBC:
 
         State (q, qdot, z1), plus z2 with the filtered derivative; both variants, whatever
         the simulation :attr:`form` (``.reduced()`` is the static form). See
-        :func:`pidpbc_pin.analysis.linearize.closed_loop_linearization` for the derivation
+        :func:`pidpbc_pin.linearization.closed_loop_linearization` for the derivation
         from Pinocchio's ABA and gravity derivatives. Returns a
-        :class:`~pidpbc_pin.analysis.linearize.Linearization`.
+        :class:`~pidpbc_pin.linearization.Linearization`.
         """
-        from .analysis.linearize import closed_loop_linearization
-
         return closed_loop_linearization(self)
 
     def poles(self) -> ComplexArray:
@@ -1472,8 +1481,6 @@ class PIDPBC:
         saturation ``torque_limits`` and anti-windup; see
         :class:`~pidpbc_pin.discrete.DiscretePIDPBC`.
         """
-        from .discrete import DiscretePIDPBC
-
         return DiscretePIDPBC(self, dt, torque_limits=torque_limits, anti_windup=anti_windup)
 
     def signal_batch(
@@ -1489,8 +1496,6 @@ class PIDPBC:
         of :meth:`control`), ``acceleration(force)`` of the model and ``values(names, tau)``
         (the fields of :meth:`diagnostics`); see :class:`pidpbc_pin._diagnostics.SignalBatch`.
         """
-        from ._diagnostics import SignalBatch
-
         return SignalBatch(self, q, v, xi, aux, period)
 
     def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:

@@ -45,14 +45,17 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .. import validation
+from .._files import atomic_write, check_output_path
+from ..analysis.basin import BASIN_OUTCOMES, BasinMap
 from ..errors import ConfigurationError
+from ..robot import Robot
+from ..validation import number
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure, FigureBase, SubFigure
     from numpy.typing import NDArray
 
-    from ..analysis.basin import BasinMap
     from ..analysis.region import RegionEstimate
     from ..protocols import FloatArray, IntArray, TrajectoryLike
     from ..robot import Robot
@@ -210,8 +213,6 @@ def _required(traj: TrajectoryLike, field: str, ndim: int) -> FloatArray:
 
 
 def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
-    from ..robot import Robot
-
     if robot is not None and not isinstance(robot, Robot):
         raise ConfigurationError(
             f"robot must be a pidpbc_pin.Robot or None, got {type(robot).__name__} {robot!r:.60}"
@@ -794,8 +795,6 @@ def plot_lyapunov(
     Raises:
         ConfigurationError: no Lyapunov-type signal, a bad tolerance, or ``ax`` not Axes.
     """
-    from ..validation import number
-
     rtol = number("rtol", rtol, low=0.0)
     atol = number("atol", atol, low=0.0)
     items, _ = _items([traj], None, robot)
@@ -1003,8 +1002,6 @@ def save_figure(
         ConfigurationError: ``fig`` is not a figure, ``path`` is empty, a folder, in a
             folder that cannot be created or written, or names an unknown format.
     """
-    from .._files import atomic_write, check_output_path
-
     if not hasattr(fig, "savefig") or not hasattr(fig, "canvas"):
         raise ConfigurationError(
             f"fig must be a matplotlib Figure, got {type(fig).__name__} {fig!r:.60}"
@@ -1047,8 +1044,6 @@ _OTHER_COLOURS = ("tab:blue", "tab:purple", "tab:brown", "tab:gray")
 
 
 def _check_basin(basin: object, what: str) -> None:
-    from ..analysis.basin import BasinMap
-
     if not isinstance(basin, BasinMap):
         raise ConfigurationError(
             f"{what} must be a BasinMap (from pp.basin_map), got {type(basin).__name__} "
@@ -1090,8 +1085,6 @@ def _draw_basin_2d(
     X, Y = basin.values
     grid = basin.grid()
     xx, yy = np.meshgrid(X, Y, indexing="ij")
-    from ..analysis.basin import BASIN_OUTCOMES
-
     for k, name in enumerate(BASIN_OUTCOMES):
         sel = grid == k
         if np.any(sel):
@@ -1137,8 +1130,6 @@ def _draw_basin_1d(
     region: RegionEstimate | None,
     resolution: int,
 ) -> None:
-    from ..analysis.basin import BASIN_OUTCOMES
-
     maps = [basin, *others]
     for row, bm in enumerate(maps):
         x = bm.values[0]
