@@ -233,14 +233,17 @@ def test_save_figure_without_suffix_gets_the_default_format(tmp_path, traj):
     assert out == str(tmp_path / "fig.png") and Path(out).read_bytes().startswith(b"\x89PNG")
 
 
-def test_save_html_into_an_impossible_folder_fails_before_the_work(tmp_path, traj):
+def test_save_html_into_an_impossible_folder_fails_before_the_work(tmp_path, traj, monkeypatch):
     from pidpbc_pin.viz import meshcat as viz_meshcat
 
+    def never(*args, **kwargs):
+        raise AssertionError("the page was built before the path was checked")
+
+    # "before the work" asserted by what is called, not by a wall-clock bound (load-dependent)
+    monkeypatch.setattr(viz_meshcat, "_page_parts", never)
     (tmp_path / "a_file").write_text("x", encoding="utf-8")
-    t0 = time.perf_counter()
     with pytest.raises(ConfigurationError, match=r"is a file, not a folder"):
         viz_meshcat.save_html(traj, tmp_path / "a_file" / "anim.html")
-    assert time.perf_counter() - t0 < 1.0, "the page was built before the path was checked"
 
 
 # ---------------------------------------------------------------------------- the CLI

@@ -621,18 +621,34 @@ def test_in_memory_scene_equals_meshcat_servers(server_viewer, traj, incline):
     assert ours == theirs
 
 
-def test_play_runs_at_the_requested_rate_and_ends_on_the_last_pose(server_viewer, traj, incline):
+def test_play_runs_at_the_requested_rate_and_ends_on_the_last_pose(
+    server_viewer, traj, incline, monkeypatch
+):
     import time
+    import types
 
     import umsgpack
 
+    slept: list[float] = []
+
+    def sleep(seconds: float) -> None:
+        slept.append(seconds)
+        time.sleep(seconds)
+
+    # play's own clock, its sleeps recorded: how long the frames take to send depends on the
+    # machine's load, so the upper bound is asserted on what play asks for, not on the wall
+    monkeypatch.setattr(
+        vm, "time", types.SimpleNamespace(perf_counter=time.perf_counter, sleep=sleep)
+    )
     rate, fps = 12.0, 10.0
     start = time.perf_counter()
     viz = vm.play(traj, viewer=server_viewer, rate=rate, fps=fps, show=False)
     elapsed = time.perf_counter() - start
     duration = (traj.t[-1] - traj.t[0]) / rate
+    # no frame before its time (the schedule is a lower bound whatever the load) ...
     assert elapsed >= duration * 0.99, f"played {duration:.2f} s of motion in {elapsed:.2f} s"
-    assert elapsed < duration + 10.0
+    # ... and no waiting beyond it: the sleeps fill at most the schedule
+    assert slept and sum(slept) <= duration, (sum(slept), duration)
     assert viz.viewer is server_viewer
     scene = server_viewer.static_html()
     transforms = {}
