@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import os
+import re
 import signal
 import struct
 import subprocess
@@ -276,10 +277,34 @@ _INTERRUPTED_WRITER = textwrap.dedent(
         frames = 10**6
     vm.static_html(robot)  # imports and the viewer's code, before the clock starts
     print("start", flush=True)
-    vm.save_html(traj, sys.argv[1], robot=robot, max_frames=frames)
+    try:
+        vm.save_html(traj, sys.argv[1], robot=robot, max_frames=frames)
+    except KeyboardInterrupt:  # the temporary is gone by now: the work ended here
+        print(f"caught at cpu {time.process_time()!r}", file=sys.stderr, flush=True)
+        raise
     print("finished", flush=True)
     """
 )
+
+
+#: CPU time the writer may spend between SIGINT and the end of its work [s]: the chunks are
+#: sized so Ctrl-C is seen within a second (measured on the process's own CPU clock, so a
+#: busy machine that hands it less than a core does not stretch the measure)
+SIGINT_CPU_BUDGET = 1.0
+#: wall-clock bound where no CPU clock of another process can be read [s]
+SIGINT_WALL_BUDGET = 2.0
+_CAUGHT = re.compile(r"caught at cpu ([0-9.e+-]+)")
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of process ``pid`` so far [s] (Linux /proc), else None."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm) "
+    utime, stime = int(fields[11]), int(fields[12])
+    return (utime + stime) / os.sysconf("SC_CLK_TCK")
 
 
 @pytest.mark.skipif(os.name != "posix", reason="SIGINT to a subprocess")
@@ -303,6 +328,7 @@ def test_ctrl_c_while_save_html_works_ends_it_at_once_leaving_nothing(tmp_path, 
             time.sleep(0.2)
         else:
             time.sleep(1.0)
+        cpu_sent = _cpu_seconds(proc.pid)
         sent = time.monotonic()
         proc.send_signal(signal.SIGINT)
         _, stderr = proc.communicate(timeout=30)
@@ -311,7 +337,13 @@ def test_ctrl_c_while_save_html_works_ends_it_at_once_leaving_nothing(tmp_path, 
         proc.kill()
     assert "KeyboardInterrupt" in stderr, stderr[-2000:]
     assert proc.returncode in (130, -signal.SIGINT), proc.returncode
-    assert waited < 2.0, f"exited {waited:.2f} s after SIGINT"
+    caught = _CAUGHT.search(stderr)
+    assert caught, stderr[-2000:]
+    if cpu_sent is not None:
+        spent = float(caught.group(1)) - cpu_sent
+        assert spent < SIGINT_CPU_BUDGET, f"worked {spent:.2f} s of CPU after SIGINT"
+    else:
+        assert waited < SIGINT_WALL_BUDGET, f"exited {waited:.2f} s after SIGINT"
     assert list(tmp_path.iterdir()) == [], "a partial page or a temporary was left"
 
 
