@@ -9,7 +9,7 @@ Three parts:
   (``__all__``) that substitutes each garbage value of ``tests/data/corpus/garbage.py``
   (None, 'abc', NaN, a list of lists, 10**400, True) for one argument at a time of a valid
   call (and for all required arguments at once): whatever is raised must be a
-  ``PidPbcError`` (accepting is allowed), within ``CALL_TIME_LIMIT`` seconds a call.
+  ``PidPbcError`` (accepting is allowed), within ``CALL_TIME_LIMIT`` CPU seconds a call.
 
 Cases whose validation lives in a module still to refuse them (``where`` in the table,
 ``OTHER_OWNERS`` below for the walk) are reported as expected failures naming the call and
@@ -36,8 +36,11 @@ from pidpbc_pin import cli
 matplotlib.use("Agg")
 
 CORPUS = Path(__file__).parent / "data" / "corpus"
-#: seconds any one call of the walk may take (a hang is a failure)
+#: CPU seconds any one call of the walk may take (a hang is a failure); counted on the
+#: process's CPU clock (ITIMER_PROF), so a busy machine does not turn a slow call into a hang
 CALL_TIME_LIMIT = 10.0
+#: wall-clock seconds a call may take: the backstop for a call blocked without using the CPU
+CALL_WALL_LIMIT = 120.0
 #: modules whose argument validation is tested strictly here
 OWN = ("controller", "discrete", "files", "cli", "viz", "robot", "assumptions", "simulation")
 #: public names whose argument validation lives in modules still to refuse all garbage
@@ -82,18 +85,23 @@ class _Timeout(BaseException):
 
 
 def _bounded(fn, *args, **kwargs):
-    """fn(*args, **kwargs) with a SIGALRM after CALL_TIME_LIMIT seconds."""
+    """fn(*args, **kwargs) with a SIGPROF after CALL_TIME_LIMIT seconds of CPU and a SIGALRM
+    after CALL_WALL_LIMIT seconds of wall clock."""
 
     def alarm(signum, frame):
         raise _Timeout()
 
-    old = signal.signal(signal.SIGALRM, alarm)
-    signal.setitimer(signal.ITIMER_REAL, CALL_TIME_LIMIT)
+    old_prof = signal.signal(signal.SIGPROF, alarm)
+    old_alarm = signal.signal(signal.SIGALRM, alarm)
+    signal.setitimer(signal.ITIMER_PROF, CALL_TIME_LIMIT)
+    signal.setitimer(signal.ITIMER_REAL, CALL_WALL_LIMIT)
     try:
         return fn(*args, **kwargs)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        signal.setitimer(signal.ITIMER_PROF, 0)
+        signal.signal(signal.SIGALRM, old_alarm)
+        signal.signal(signal.SIGPROF, old_prof)
 
 
 # ---------------------------------------------------------------------------- the table
@@ -122,7 +130,7 @@ def test_api_case_gets_its_named_error(case, world, tmp_path):
             return
         outcome = f"{type(exc).__name__} with another message: {exc}"
     except _Timeout:
-        outcome = f"no answer within {CALL_TIME_LIMIT:g} s"
+        outcome = f"no answer within {CALL_TIME_LIMIT:g} s of CPU"
     except BaseException as exc:  # noqa: BLE001 - the point is to see what came
         outcome = f"{type(exc).__name__}: {exc}"
     else:
@@ -200,7 +208,7 @@ def test_garbage_gets_only_named_errors(name, world, tmp_path, monkeypatch):
         except pp.PidPbcError:
             pass
         except _Timeout:
-            bad.append(f"{label}: no answer within {CALL_TIME_LIMIT:g} s")
+            bad.append(f"{label}: no answer within {CALL_TIME_LIMIT:g} s of CPU")
         except BaseException as exc:  # noqa: BLE001 - the point is to see what came
             bad.append(f"{label}: {type(exc).__name__}: {str(exc)[:120]}")
         finally:
