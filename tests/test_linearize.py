@@ -14,6 +14,7 @@ import sys
 
 import numpy as np
 import pytest
+from spectra import matched
 
 import pidpbc_pin as pp
 
@@ -214,9 +215,7 @@ def test_to_statespace():
     np.testing.assert_array_equal(sys_.B, lin.B)
     assert tuple(sys_.state_labels) == lin.state_names
     assert tuple(sys_.input_labels) == ("bridge", "trolley")
-    np.testing.assert_allclose(
-        np.sort_complex(control.poles(sys_)), np.sort_complex(lin.poles()), rtol=1e-9, atol=1e-12
-    )
+    np.testing.assert_allclose(*matched(control.poles(sys_), lin.poles()), rtol=1e-9, atol=1e-12)
 
 
 def test_to_statespace_without_python_control(monkeypatch):
@@ -272,9 +271,8 @@ def test_closed_loop_linearisation_matches_finite_differences(name, cancel, deri
     zeros = np.sort(np.abs(full))[:m]
     assert zeros.max() <= 1e-8 * np.abs(full).max(), case
     rest = full[np.argsort(np.abs(full))[m:]]
-    np.testing.assert_allclose(
-        np.sort_complex(rest), np.sort_complex(poles), rtol=1e-7, atol=1e-9, err_msg=case
-    )
+    # paired by distance: the puck's double poles have real parts equal to rounding
+    np.testing.assert_allclose(*matched(rest, poles), rtol=1e-7, atol=1e-9, err_msg=case)
 
 
 @pytest.mark.parametrize(("name", "cancel", "derivative"), CASES[::3])
@@ -303,7 +301,8 @@ def test_non_affine_actuated_potential(cancel, derivative):
     assert np.abs(f(lin.x_star)).max() <= TOL_EQUILIBRIUM
     _assert_close(lin.A, _jacobian_fd(f, lin.x_star), TOL_FD, f"cancel={cancel} {derivative}")
     other = _controller("cart_pole", not cancel, derivative, robot=robot, check_class=False)
-    assert np.abs(np.sort_complex(other.poles()) - np.sort_complex(ctrl.poles())).max() > 0.1
+    a, b = matched(other.poles(), ctrl.poles())
+    assert np.abs(a - b).max() > 0.1
 
 
 def test_variants_have_the_same_poles_under_A8():
@@ -389,8 +388,7 @@ def _polynomial_matrix_roots(robot, gains):
 def test_sec61_poles_are_the_roots_of_the_determinant(gains):
     robot = _robot("two_mass_spring")
     ctrl = pp.PIDPBC(robot, gains, np.zeros(robot.n))
-    roots = np.sort_complex(_polynomial_matrix_roots(robot, gains))
-    poles = np.sort_complex(ctrl.poles())
+    poles, roots = matched(ctrl.poles(), _polynomial_matrix_roots(robot, gains))
     scale = np.abs(roots).max()
     assert np.abs(poles - roots).max() <= TOL_ROOTS * scale, (gains, poles, roots)
     assert (ctrl.linearize().decay_rate() > 0) == bool(np.all(roots.real < 0))

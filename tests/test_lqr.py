@@ -14,6 +14,7 @@ import importlib
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
+from spectra import matched
 
 import pidpbc_pin as pp
 from pidpbc_pin.analysis import UnstabilisableError, bryson_weights
@@ -69,7 +70,7 @@ def test_riccati_solution_and_gain(name):
     poles = lqr.poles()
     assert np.all(poles.real < 0), (name, poles)
     assert lqr.decay_rate() == pytest.approx(-poles.real.max())
-    np.testing.assert_allclose(np.sort_complex(lqr.closed_loop().poles()), np.sort_complex(poles))
+    np.testing.assert_allclose(*matched(lqr.closed_loop().poles(), poles))
 
 
 @pytest.mark.parametrize("name", MODELS)
@@ -81,9 +82,7 @@ def test_python_control_lqr_agrees(name):
     K, P, E = control.lqr(lqr.linearization.to_statespace(), Q, R)
     np.testing.assert_allclose(lqr.K, K, rtol=TOL_CONTROL, atol=TOL_CONTROL * np.abs(K).max())
     np.testing.assert_allclose(lqr.P, P, rtol=TOL_CONTROL, atol=TOL_CONTROL * np.abs(P).max())
-    np.testing.assert_allclose(
-        np.sort_complex(lqr.poles()), np.sort_complex(E), rtol=TOL_CONTROL, atol=1e-9
-    )
+    np.testing.assert_allclose(*matched(lqr.poles(), E), rtol=TOL_CONTROL, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", MODELS)

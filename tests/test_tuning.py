@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from spectra import matched
 
 import pidpbc_pin as pp
 from pidpbc_pin import cli
@@ -79,7 +80,7 @@ def test_sec62_gains_are_normalised_and_equivalent_under_the_symmetries(incline)
     for _ in range(5):
         q, v = rng.uniform(-0.3, 0.3, 2), rng.uniform(-1, 1, 2)
         np.testing.assert_allclose(a.static_torque(q, v), b.static_torque(q, v), rtol=1e-10)
-    np.testing.assert_allclose(np.sort_complex(a.poles()), np.sort_complex(b.poles()), rtol=1e-9)
+    np.testing.assert_allclose(*matched(a.poles(), b.poles()), rtol=1e-9)
 
 
 def test_the_search_is_deterministic(incline):
