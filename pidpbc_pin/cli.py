@@ -153,6 +153,7 @@ class _Progress:
         self.label = label
         self.enabled = enabled and _stderr_is_a_terminal()
         self._bar: tqdm[None] | None = None
+        self._opened = False  # the bar's constructor was entered (it draws the first line)
 
     def __enter__(self) -> _Progress:
         return self
@@ -161,6 +162,9 @@ class _Progress:
         if self._bar is not None:
             self._bar.close()
             self._bar = None
+        elif self._opened:  # Ctrl-C inside tqdm's constructor, after its first draw
+            sys.stderr.write("\n")
+            sys.stderr.flush()
 
     def __call__(self, t: float, t_final: float) -> None:
         if not self.enabled:
@@ -168,6 +172,7 @@ class _Progress:
         if self._bar is None:
             from tqdm import tqdm
 
+            self._opened = True
             self._bar = tqdm(
                 total=t_final,
                 desc=self.label,
