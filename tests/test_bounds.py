@@ -271,7 +271,7 @@ _INTERRUPTED_WRITER = textwrap.dedent(
         def slow(*a, **k):
             with real(*a, **k) as f:
                 yield Slow(f)
-        _files.atomic_write = slow
+        _files.atomic_write = vm.atomic_write = slow  # the viewer's own name for it too
         frames = vm.MAX_FRAMES
     else:  # building a page of 300 000 frames (the budget lifted)
         frames = 10**6
