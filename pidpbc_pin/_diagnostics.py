@@ -159,11 +159,7 @@ class SignalBatch:
         else:
             Z1, self._out_law = np.zeros((self.N, robot.m)), False
         N, n, m = self.N, robot.n, robot.m
-        out = (
-            np.empty((N, m)), np.empty(N), np.empty((N, m)), np.empty((N, m, m)),
-            np.empty((N, n, m)), np.empty((N, n)), np.empty((N, n)), np.empty((N, 2)),
-            np.empty((N, m)),
-        )  # fmt: skip
+        out = law.evaluate_outputs(N, n, m)
         C = self._C if with_c else np.zeros((1, n, n))
         law.load()
         law.evaluate_many(

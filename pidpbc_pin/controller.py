@@ -655,11 +655,7 @@ class PIDPBC:
         )
         Mu, C, gp, spring = robot.pinocchio_terms(q, v)
         n, m = self._n, self._m
-        out = (
-            np.empty((1, m)), np.empty(1), np.empty((1, m)), np.empty((1, m, m)),
-            np.empty((1, n, m)), np.empty((1, n)), np.empty((1, n)), np.empty((1, 2)),
-            np.empty((1, m)),
-        )  # fmt: skip
+        out = law.evaluate_outputs(1, n, m)
         law.load()
         law.evaluate_many(
             Mu[None], C[None], gp[None], spring[None], v[None], z[None], self._P, with_c, out

@@ -580,6 +580,16 @@ def field_many(MU, C, G, X, P, out, ok):
         ok[k] = _field_at(MU[k], C[k], G[k], X[k], P, w, spring, tau, out[k])
 
 
+def evaluate_outputs(N: int, n: int, m: int) -> tuple[np.ndarray, ...]:
+    """Arrays for :func:`evaluate_many`'s ``out`` at N states: tau (N, m), det K (N),
+    y_d (N, m), K (N, m, m), Y (N, n, m), a (N, n), grad V (N, n), quad (N, 2), S (N, m)."""
+    return (
+        np.empty((N, m)), np.empty(N), np.empty((N, m)), np.empty((N, m, m)),
+        np.empty((N, n, m)), np.empty((N, n)), np.empty((N, n)), np.empty((N, 2)),
+        np.empty((N, m)),
+    )  # fmt: skip
+
+
 @_entry
 def evaluate_many(MU, C, G, SPR, V, Z1, P, with_c, out):
     """Every term of the law at the rows of the stacks (MU, C (N, n, n) Pinocchio's; G (N, n);

@@ -181,11 +181,6 @@ class _Bank:
         return ke * ku * self.Vu + 0.5 * np.einsum("ki,ij,kj->k", w, KI, w)
 
 
-def _law_shapes(n: int, m: int) -> tuple[tuple[int, ...], ...]:
-    """Shapes of :func:`pidpbc_pin.law.evaluate_many`'s outputs for one state."""
-    return ((1, m), (1,), (1, m), (1, m, m), (1, n, m), (1, n), (1, n), (1, 2), (1, m))
-
-
 class _TorqueBank:
     """The torque of the exact-derivative law (eq. (14) [bark]) along velocity rays, for
     any gains, from gain-independent parts computed once.
@@ -228,7 +223,7 @@ class _TorqueBank:
             for v in (zero, w):
                 Mu, C, gp, spring = robot.pinocchio_terms(q, v)
                 for P in packs:
-                    res = tuple(np.empty(shape) for shape in _law_shapes(n, m))
+                    res = law.evaluate_outputs(1, n, m)
                     law.evaluate_many(
                         Mu[None], C[None], gp[None], spring[None], v[None],
                         np.zeros((1, m)), P, True, res,
