@@ -299,26 +299,18 @@ _NONNEGATIVE = {
 }
 _ANY_FINITE = {"incline", "wheel_com_offset"}
 
-_UNITS = {
-    "cart_mass": "kg",
-    "bob_mass": "kg",
-    "pendulum_mass": "kg",
-    "wheel_mass": "kg",
-    "bridge_mass": "kg",
-    "trolley_mass": "kg",
-    "payload_mass": "kg",
-    "puck_mass": "kg",
-    "mass1": "kg",
-    "mass2": "kg",
-    "pendulum_inertia": "kg m^2",
-    "wheel_inertia": "kg m^2",
-    "payload_inertia": "kg m^2",
-    "bob_inertia": "kg m^2",
-    "gravity": "m/s^2",
-    "incline": "rad",
-    "stiffness": "N/m",
-    "base_stiffness": "N/m",
-}
+#: Units of the parameters, by a part of their name; any other parameter is a length [m].
+_UNITS = (
+    ("mass", "kg"),
+    ("inertia", "kg m^2"),
+    ("stiffness", "N/m"),
+    ("gravity", "m/s^2"),
+    ("incline", "rad"),
+)
+
+
+def _unit(name: str) -> str:
+    return next((unit for part, unit in _UNITS if part in name), "m")
 
 
 # ---------------------------------------------------------------------------- URDF helpers
@@ -334,6 +326,7 @@ _COLORS = {
 
 _ACTUATED_EFFORT = 1000.0  # [N] or [N m]; informative only, Pinocchio does not clamp
 _VELOCITY_LIMIT = 100.0  # [m/s] or [rad/s]; informative only
+_EFFORT_INTERFACE = "hardware_interface/EffortJointInterface"
 
 
 def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> FloatArray:
@@ -355,53 +348,40 @@ def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = 
     return T
 
 
-def _material(color: str) -> yourdfpy.Material:
-    return yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color])))
-
-
-def _box(
+def _visual(
     name: str,
-    size: Sequence[float],
     color: str,
     xyz: Sequence[float] = (0.0, 0.0, 0.0),
     rpy: Sequence[float] | None = None,
+    **shape: Any,
 ) -> yourdfpy.Visual:
+    """A visual of one primitive ``shape`` (``box=``, ``cylinder=`` or ``sphere=``)."""
     return yourdfpy.Visual(
         name=name,
         origin=_pose(xyz, rpy),
-        geometry=yourdfpy.Geometry(box=yourdfpy.Box(size=np.array(size, dtype=float))),
-        material=_material(color),
+        geometry=yourdfpy.Geometry(**shape),
+        material=yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color]))),
     )
 
 
-def _cylinder(
-    name: str,
-    radius: float,
-    length: float,
-    color: str,
-    xyz: Sequence[float] = (0.0, 0.0, 0.0),
-    rpy: Sequence[float] | None = None,
-) -> yourdfpy.Visual:
+def _box(name: str, size: Sequence[float], color: str, **pose: Any) -> yourdfpy.Visual:
+    return _visual(name, color, box=yourdfpy.Box(size=np.array(size, dtype=float)), **pose)
+
+
+def _cylinder(name: str, radius: float, length: float, color: str, **pose: Any) -> yourdfpy.Visual:
     """A cylinder visual; URDF cylinders lie along the z axis of their frame."""
-    return yourdfpy.Visual(
-        name=name,
-        origin=_pose(xyz, rpy),
-        geometry=yourdfpy.Geometry(
-            cylinder=yourdfpy.Cylinder(radius=float(radius), length=float(length))
-        ),
-        material=_material(color),
-    )
+    cylinder = yourdfpy.Cylinder(radius=float(radius), length=float(length))
+    return _visual(name, color, cylinder=cylinder, **pose)
 
 
-def _sphere(
-    name: str, radius: float, color: str, xyz: Sequence[float] = (0.0, 0.0, 0.0)
-) -> yourdfpy.Visual:
-    return yourdfpy.Visual(
-        name=name,
-        origin=_pose(xyz),
-        geometry=yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=float(radius))),
-        material=_material(color),
-    )
+def _sphere(name: str, radius: float, color: str, **pose: Any) -> yourdfpy.Visual:
+    return _visual(name, color, sphere=yourdfpy.Sphere(radius=float(radius)), **pose)
+
+
+def _link(
+    name: str, inertial: yourdfpy.Inertial | None = None, *visuals: yourdfpy.Visual
+) -> yourdfpy.Link:
+    return yourdfpy.Link(name=name, inertial=inertial, visuals=list(visuals))
 
 
 def _inertial(
@@ -420,13 +400,12 @@ def _joint(
     child: str,
     axis: Sequence[float],
     *,
+    span: float | None = None,
     xyz: Sequence[float] | None = None,
-    limits: tuple[float, float] | None = None,
-    actuated: bool,
+    actuated: bool = False,
 ) -> yourdfpy.Joint:
-    """A one-DOF joint. Unactuated joints get effort limit 0: no actuator acts on them."""
-    effort = _ACTUATED_EFFORT if actuated else 0.0
-    lower, upper = limits if limits is not None else (None, None)
+    """A one-DOF joint with the limits -span..span (none for ``span=None``). Unactuated joints
+    get effort limit 0: no actuator acts on them."""
     return yourdfpy.Joint(
         name=name,
         type=kind,
@@ -434,49 +413,38 @@ def _joint(
         child=child,
         origin=None if xyz is None else _pose(xyz),
         axis=np.array([float(a) for a in axis]),
-        limit=yourdfpy.Limit(effort=effort, velocity=_VELOCITY_LIMIT, lower=lower, upper=upper),
+        limit=yourdfpy.Limit(
+            effort=_ACTUATED_EFFORT if actuated else 0.0,
+            velocity=_VELOCITY_LIMIT,
+            lower=None if span is None else -span,
+            upper=span,
+        ),
     )
 
 
-def _transmission(joint: str) -> yourdfpy.Transmission:
-    return yourdfpy.Transmission(
-        name=f"{joint}_transmission",
-        type="transmission_interface/SimpleTransmission",
-        joints=[
-            yourdfpy.TransmissionJoint(
-                name=joint, hardware_interfaces=["hardware_interface/EffortJointInterface"]
-            )
-        ],
-        actuators=[
-            yourdfpy.Actuator(
-                name=f"{joint}_motor",
-                mechanical_reduction=1.0,
-                hardware_interfaces=["hardware_interface/EffortJointInterface"],
-            )
-        ],
-    )
+def _robot(
+    name: str, links: list[yourdfpy.Link], joints: list[yourdfpy.Joint]
+) -> tuple[yourdfpy.Robot, list[str]]:
+    """The robot and its actuated joints (those with an effort limit), in joint order."""
+    actuated = [j.name for j in joints if j.limit.effort > 0.0]
+    return yourdfpy.Robot(name=name, links=links, joints=joints), actuated
 
 
-def _write_transmission(parent: etree._Element, tr: yourdfpy.Transmission) -> None:
-    """ROS-style ``<transmission>``; yourdfpy's writer leaves transmissions out."""
-    el = etree.SubElement(parent, "transmission", attrib={"name": tr.name})
-    if tr.type is not None:
-        etree.SubElement(el, "type").text = tr.type
-    for j in tr.joints:
-        jel = etree.SubElement(el, "joint", attrib={"name": j.name})
-        for h in j.hardware_interfaces:
-            etree.SubElement(jel, "hardwareInterface").text = h
-    for a in tr.actuators:
-        ael = etree.SubElement(el, "actuator", attrib={"name": a.name})
-        for h in a.hardware_interfaces:
-            etree.SubElement(ael, "hardwareInterface").text = h
-        if a.mechanical_reduction is not None:
-            etree.SubElement(ael, "mechanicalReduction").text = repr(a.mechanical_reduction)
+def _write_transmission(parent: etree._Element, joint: str) -> None:
+    """ROS-style ``<transmission>`` of an effort-driven joint; yourdfpy's writer leaves
+    transmissions out."""
+    el = etree.SubElement(parent, "transmission", attrib={"name": f"{joint}_transmission"})
+    etree.SubElement(el, "type").text = "transmission_interface/SimpleTransmission"
+    jel = etree.SubElement(el, "joint", attrib={"name": joint})
+    etree.SubElement(jel, "hardwareInterface").text = _EFFORT_INTERFACE
+    ael = etree.SubElement(el, "actuator", attrib={"name": f"{joint}_motor"})
+    etree.SubElement(ael, "hardwareInterface").text = _EFFORT_INTERFACE
+    etree.SubElement(ael, "mechanicalReduction").text = repr(1.0)
 
 
 def _to_xml(
     robot: yourdfpy.Robot,
-    transmissions: Sequence[yourdfpy.Transmission],
+    actuated: Sequence[str],
     model: str,
     params: ModelParams,
     extras: Mapping[str, str],
@@ -487,15 +455,14 @@ def _to_xml(
         raise URDFError(f"generated URDF of {model!r} is invalid: {urdf.errors}")
     tree = urdf.write_xml()
     root = tree.getroot()
-    for tr in transmissions:
-        _write_transmission(root, tr)
+    for joint in actuated:
+        _write_transmission(root, joint)
     lines = [
         f"Generated by pidpbc_pin.models.{model}() from the parameters below;",
         "do not edit: regenerate with `python -m pidpbc_pin.models`.",
     ]
     for f in fields(params):
-        unit = _UNITS.get(f.name, "m")
-        lines.append(f"  {f.name} = {getattr(params, f.name)!r} [{unit}]")
+        lines.append(f"  {f.name} = {getattr(params, f.name)!r} [{_unit(f.name)}]")
     for key, value in extras.items():
         lines.append(f"{key}: {value}")
     lines.append(f"pidpbc_pin.load_model({model!r}) passes gravity and springs to the Robot.")
@@ -506,47 +473,23 @@ def _to_xml(
 
 # ---------------------------------------------------------------------------- builders
 def _build_cart_pole(p: CartPoleParams) -> tuple[yourdfpy.Robot, list[str]]:
-    L = p.length
+    L, r = p.length, p.rail_half_length
+    rail = _box("rail", (2 * r + 0.4, 0.04, 0.02), "steel", xyz=(0.0, 0.0, -0.06))
     links = [
-        yourdfpy.Link(
-            name="world",
-            visuals=[
-                _box(
-                    "rail",
-                    (2 * p.rail_half_length + 0.4, 0.04, 0.02),
-                    "steel",
-                    xyz=(0.0, 0.0, -0.06),
-                )
-            ],
-        ),
-        yourdfpy.Link(
-            name="cart_link",
-            inertial=_inertial(p.cart_mass),
-            visuals=[_box("cart_body", (0.3, 0.2, 0.1), "blue")],
-        ),
-        yourdfpy.Link(
-            name="pole_link",
-            inertial=_inertial(p.bob_mass, com=(0.0, 0.0, L)),
-            visuals=[
-                _cylinder("pole_rod", 0.01, L, "dark", xyz=(0.0, 0.0, L / 2)),
-                _sphere("pole_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
-            ],
-        ),
-    ]
-    r = p.rail_half_length
-    joints = [
-        _joint("cart", "prismatic", "world", "cart_link", (1, 0, 0), limits=(-r, r), actuated=True),
-        _joint(
-            "pole",
-            "revolute",
-            "cart_link",
+        _link("world", None, rail),
+        _link("cart_link", _inertial(p.cart_mass), _box("cart_body", (0.3, 0.2, 0.1), "blue")),
+        _link(
             "pole_link",
-            (0, 1, 0),
-            limits=(-math.pi, math.pi),
-            actuated=False,
+            _inertial(p.bob_mass, com=(0.0, 0.0, L)),
+            _cylinder("pole_rod", 0.01, L, "dark", xyz=(0.0, 0.0, L / 2)),
+            _sphere("pole_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
         ),
     ]
-    return yourdfpy.Robot(name="cart_pole", links=links, joints=joints), ["cart"]
+    joints = [
+        _joint("cart", "prismatic", "world", "cart_link", (1, 0, 0), span=r, actuated=True),
+        _joint("pole", "revolute", "cart_link", "pole_link", (0, 1, 0), span=math.pi),
+    ]
+    return _robot("cart_pole", links, joints)
 
 
 def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy.Robot, list[str]]:
@@ -555,64 +498,45 @@ def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy
     # bob at x_c + h n + l (sin q_u, 0, cos q_u), n = (sin psi, 0, cos psi) the slope normal;
     # the cross term of the kinetic energy is m l qd_u qd_a d.(cos q_u, 0, -sin q_u)
     # = m l cos(q_u - psi), and V = m g l cos q_u - (M_c + m) g sin(psi) q_a + m g h cos psi.
-    psi, L, h = p.incline, p.length, p.pivot_height
+    psi, L, h, r = p.incline, p.length, p.pivot_height, p.rail_half_length
     c, s = math.cos(psi), math.sin(psi)
     d = (c, 0.0, -s)
     n = (s, 0.0, c)
-    r = p.rail_half_length
-    slope_len = 2 * r + 0.5
     cart_h = 0.06
+    slope = _box(
+        "incline",
+        (2 * r + 0.5, 0.3, 0.01),
+        "ground",
+        xyz=(-0.005 * s, 0.0, -0.005 * c),
+        rpy=(0.0, psi, 0.0),
+    )
+    cart = _box(
+        "cart_body",
+        (0.2, 0.12, cart_h),
+        "blue",
+        xyz=tuple(0.5 * cart_h * x for x in n),
+        rpy=(0.0, psi, 0.0),
+    )
     links = [
-        yourdfpy.Link(
-            name="world",
-            visuals=[
-                _box(
-                    "incline",
-                    (slope_len, 0.3, 0.01),
-                    "ground",
-                    xyz=(-0.005 * s, 0.0, -0.005 * c),
-                    rpy=(0.0, psi, 0.0),
-                ),
-            ],
-        ),
-        yourdfpy.Link(
-            name="cart_link",
-            inertial=_inertial(p.cart_mass),
-            visuals=[
-                _box(
-                    "cart_body",
-                    (0.2, 0.12, cart_h),
-                    "blue",
-                    xyz=tuple(0.5 * cart_h * x for x in n),
-                    rpy=(0.0, psi, 0.0),
-                ),
-            ],
-        ),
-        yourdfpy.Link(
-            name="pendulum_link",
-            inertial=_inertial(p.pendulum_mass, com=(0.0, 0.0, L)),
-            visuals=[
-                _cylinder("pendulum_rod", 0.006, L, "dark", xyz=(0.0, 0.0, L / 2)),
-                _sphere("pendulum_bob", 0.025, "orange", xyz=(0.0, 0.0, L)),
-            ],
+        _link("world", None, slope),
+        _link("cart_link", _inertial(p.cart_mass), cart),
+        _link(
+            "pendulum_link",
+            _inertial(p.pendulum_mass, com=(0.0, 0.0, L)),
+            _cylinder("pendulum_rod", 0.006, L, "dark", xyz=(0.0, 0.0, L / 2)),
+            _sphere("pendulum_bob", 0.025, "orange", xyz=(0.0, 0.0, L)),
         ),
     ]
+    pivot = tuple(h * x for x in n)
     joints = [
-        _joint("cart", "prismatic", "world", "cart_link", d, limits=(-r, r), actuated=True),
+        _joint("cart", "prismatic", "world", "cart_link", d, span=r, actuated=True),
         _joint(
-            "pendulum",
-            "revolute",
-            "cart_link",
-            "pendulum_link",
-            (0, 1, 0),
-            xyz=tuple(h * x for x in n),
-            limits=(-math.pi, math.pi),
-            actuated=False,
+            "pendulum", "revolute", "cart_link", "pendulum_link", (0, 1, 0), span=math.pi, xyz=pivot
         ),
     ]
     # The pendulum joint is created after the cart joint but must come first in q: the Robot
     # orders coordinates (q_u, q_a) itself.
-    return yourdfpy.Robot(name="cart_pendulum_incline", links=links, joints=joints), ["cart"]
+    return _robot("cart_pendulum_incline", links, joints)
 
 
 def _build_inertia_wheel_pendulum(
@@ -620,36 +544,25 @@ def _build_inertia_wheel_pendulum(
 ) -> tuple[yourdfpy.Robot, list[str]]:
     L, e, rw = p.pendulum_length, p.wheel_com_offset, p.wheel_radius
     I1, I2 = p.pendulum_inertia, p.wheel_inertia
+    disc_pose = {"xyz": (0.0, 0.02, 0.0), "rpy": (math.pi / 2, 0.0, 0.0)}
     links = [
-        yourdfpy.Link(
-            name="world",
-            visuals=[_box("base", (0.1, 0.1, 0.3), "steel", xyz=(0.0, -0.08, -0.15))],
-        ),
-        yourdfpy.Link(
-            name="pendulum_link",
+        _link("world", None, _box("base", (0.1, 0.1, 0.3), "steel", xyz=(0.0, -0.08, -0.15))),
+        _link(
+            "pendulum_link",
             # A rod along z: I1 about x and y, none about its own axis.
-            inertial=_inertial(p.pendulum_mass, com=(0.0, 0.0, p.pendulum_com), diag=(I1, I1, 0.0)),
-            visuals=[_box("pendulum_rod", (0.03, 0.02, L), "dark", xyz=(0.0, 0.0, L / 2))],
+            _inertial(p.pendulum_mass, com=(0.0, 0.0, p.pendulum_com), diag=(I1, I1, 0.0)),
+            _box("pendulum_rod", (0.03, 0.02, L), "dark", xyz=(0.0, 0.0, L / 2)),
         ),
-        yourdfpy.Link(
-            name="wheel_link",
+        _link(
+            "wheel_link",
             # A thin disc with its axis along y: I2 about y, I2/2 about x and z.
-            inertial=_inertial(p.wheel_mass, com=(e, 0.0, 0.0), diag=(I2 / 2, I2, I2 / 2)),
-            visuals=[
-                _cylinder(
-                    "wheel_disc",
-                    rw,
-                    0.01,
-                    "blue",
-                    xyz=(0.0, 0.02, 0.0),
-                    rpy=(math.pi / 2, 0.0, 0.0),
-                ),
-                _box("wheel_marker", (0.02, 0.012, rw), "orange", xyz=(0.0, 0.02, rw / 2)),
-            ],
+            _inertial(p.wheel_mass, com=(e, 0.0, 0.0), diag=(I2 / 2, I2, I2 / 2)),
+            _cylinder("wheel_disc", rw, 0.01, "blue", **disc_pose),
+            _box("wheel_marker", (0.02, 0.012, rw), "orange", xyz=(0.0, 0.02, rw / 2)),
         ),
     ]
     joints = [
-        _joint("pendulum", "continuous", "world", "pendulum_link", (0, 1, 0), actuated=False),
+        _joint("pendulum", "continuous", "world", "pendulum_link", (0, 1, 0)),
         _joint(
             "wheel",
             "continuous",
@@ -660,42 +573,39 @@ def _build_inertia_wheel_pendulum(
             actuated=True,
         ),
     ]
-    return yourdfpy.Robot(name="inertia_wheel_pendulum", links=links, joints=joints), ["wheel"]
+    return _robot("inertia_wheel_pendulum", links, joints)
 
 
 def _build_overhead_crane(p: OverheadCraneParams) -> tuple[yourdfpy.Robot, list[str]]:
-    L, r, H = p.rope_length, p.rail_half_length, p.hoist_height
-    Ib = p.payload_inertia
-    half_pi = math.pi / 2
+    L, r, H, Ib = p.rope_length, p.rail_half_length, p.hoist_height, p.payload_inertia
+    runway = (2 * r + 0.4, 0.05, 0.05)
     links = [
-        yourdfpy.Link(
-            name="world",
-            visuals=[
-                _box("runway_left", (2 * r + 0.4, 0.05, 0.05), "steel", xyz=(0.0, -(r + 0.15), H)),
-                _box("runway_right", (2 * r + 0.4, 0.05, 0.05), "steel", xyz=(0.0, r + 0.15, H)),
-                _box("floor", (2 * r + 0.4, 2 * r + 0.4, 0.01), "ground", xyz=(0.0, 0.0, -0.005)),
-            ],
+        _link(
+            "world",
+            None,
+            _box("runway_left", runway, "steel", xyz=(0.0, -(r + 0.15), H)),
+            _box("runway_right", runway, "steel", xyz=(0.0, r + 0.15, H)),
+            _box("floor", (2 * r + 0.4, 2 * r + 0.4, 0.01), "ground", xyz=(0.0, 0.0, -0.005)),
         ),
-        yourdfpy.Link(
-            name="bridge_link",
-            inertial=_inertial(p.bridge_mass),
-            visuals=[_box("bridge_beam", (0.1, 2 * r + 0.35, 0.06), "blue", xyz=(0.0, 0.0, 0.06))],
+        _link(
+            "bridge_link",
+            _inertial(p.bridge_mass),
+            _box("bridge_beam", (0.1, 2 * r + 0.35, 0.06), "blue", xyz=(0.0, 0.0, 0.06)),
         ),
-        yourdfpy.Link(
-            name="trolley_link",
-            inertial=_inertial(p.trolley_mass),
-            visuals=[_box("trolley_body", (0.16, 0.16, 0.06), "orange")],
+        _link(
+            "trolley_link",
+            _inertial(p.trolley_mass),
+            _box("trolley_body", (0.16, 0.16, 0.06), "orange"),
         ),
-        yourdfpy.Link(name="sway1_link"),
-        yourdfpy.Link(
-            name="payload_link",
-            inertial=_inertial(p.payload_mass, com=(0.0, 0.0, -L), diag=(Ib, Ib, Ib)),
-            visuals=[
-                _cylinder("rope", 0.004, L, "dark", xyz=(0.0, 0.0, -L / 2)),
-                _sphere("payload", 0.06, "red", xyz=(0.0, 0.0, -L)),
-            ],
+        _link("sway1_link"),
+        _link(
+            "payload_link",
+            _inertial(p.payload_mass, com=(0.0, 0.0, -L), diag=(Ib, Ib, Ib)),
+            _cylinder("rope", 0.004, L, "dark", xyz=(0.0, 0.0, -L / 2)),
+            _sphere("payload", 0.06, "red", xyz=(0.0, 0.0, -L)),
         ),
     ]
+    hoist = (0.0, 0.0, H)
     joints = [
         _joint(
             "bridge",
@@ -703,155 +613,77 @@ def _build_overhead_crane(p: OverheadCraneParams) -> tuple[yourdfpy.Robot, list[
             "world",
             "bridge_link",
             (1, 0, 0),
-            xyz=(0.0, 0.0, H),
-            limits=(-r, r),
+            span=r,
+            xyz=hoist,
             actuated=True,
         ),
         _joint(
-            "trolley",
-            "prismatic",
-            "bridge_link",
-            "trolley_link",
-            (0, 1, 0),
-            limits=(-r, r),
-            actuated=True,
+            "trolley", "prismatic", "bridge_link", "trolley_link", (0, 1, 0), span=r, actuated=True
         ),
-        _joint(
-            "sway1",
-            "revolute",
-            "trolley_link",
-            "sway1_link",
-            (1, 0, 0),
-            limits=(-half_pi, half_pi),
-            actuated=False,
-        ),
-        _joint(
-            "sway2",
-            "revolute",
-            "sway1_link",
-            "payload_link",
-            (0, 1, 0),
-            limits=(-half_pi, half_pi),
-            actuated=False,
-        ),
+        _joint("sway1", "revolute", "trolley_link", "sway1_link", (1, 0, 0), span=math.pi / 2),
+        _joint("sway2", "revolute", "sway1_link", "payload_link", (0, 1, 0), span=math.pi / 2),
     ]
-    robot = yourdfpy.Robot(name="overhead_crane", links=links, joints=joints)
-    return robot, ["bridge", "trolley"]
+    return _robot("overhead_crane", links, joints)
 
 
 def _build_spherical_pendulum_puck(
     p: SphericalPendulumPuckParams,
 ) -> tuple[yourdfpy.Robot, list[str]]:
-    L, r, h = p.length, p.travel_half_length, p.pivot_height
-    Ib = p.bob_inertia
-    half_pi = math.pi / 2
+    L, r, h, Ib = p.length, p.travel_half_length, p.pivot_height, p.bob_inertia
+    floor = _box("floor", (2 * r + 0.6, 2 * r + 0.6, 0.01), "ground", xyz=(0.0, 0.0, -0.005))
     links = [
-        yourdfpy.Link(
-            name="world",
-            visuals=[
-                _box("floor", (2 * r + 0.6, 2 * r + 0.6, 0.01), "ground", xyz=(0.0, 0.0, -0.005))
-            ],
-        ),
-        yourdfpy.Link(name="puck_x_link"),
-        yourdfpy.Link(
-            name="puck_link",
-            inertial=_inertial(p.puck_mass),
-            visuals=[_cylinder("puck_body", 0.15, 0.05, "blue", xyz=(0.0, 0.0, 0.025))],
-        ),
-        yourdfpy.Link(name="tilt1_link"),
-        yourdfpy.Link(
-            name="bob_link",
-            inertial=_inertial(p.bob_mass, com=(0.0, 0.0, L), diag=(Ib, Ib, Ib)),
-            visuals=[
-                _cylinder("pendulum_rod", 0.008, L, "dark", xyz=(0.0, 0.0, L / 2)),
-                _sphere("pendulum_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
-            ],
-        ),
-    ]
-    joints = [
-        _joint(
-            "puck_x", "prismatic", "world", "puck_x_link", (1, 0, 0), limits=(-r, r), actuated=True
-        ),
-        _joint(
-            "puck_y",
-            "prismatic",
-            "puck_x_link",
+        _link("world", None, floor),
+        _link("puck_x_link"),
+        _link(
             "puck_link",
-            (0, 1, 0),
-            limits=(-r, r),
-            actuated=True,
+            _inertial(p.puck_mass),
+            _cylinder("puck_body", 0.15, 0.05, "blue", xyz=(0.0, 0.0, 0.025)),
         ),
-        _joint(
-            "tilt1",
-            "revolute",
-            "puck_link",
-            "tilt1_link",
-            (1, 0, 0),
-            xyz=(0.0, 0.0, h),
-            limits=(-half_pi, half_pi),
-            actuated=False,
-        ),
-        _joint(
-            "tilt2",
-            "revolute",
-            "tilt1_link",
+        _link("tilt1_link"),
+        _link(
             "bob_link",
-            (0, 1, 0),
-            limits=(-half_pi, half_pi),
-            actuated=False,
+            _inertial(p.bob_mass, com=(0.0, 0.0, L), diag=(Ib, Ib, Ib)),
+            _cylinder("pendulum_rod", 0.008, L, "dark", xyz=(0.0, 0.0, L / 2)),
+            _sphere("pendulum_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
         ),
     ]
-    robot = yourdfpy.Robot(name="spherical_pendulum_puck", links=links, joints=joints)
-    return robot, ["puck_x", "puck_y"]
+    pivot = (0.0, 0.0, h)
+    joints = [
+        _joint("puck_x", "prismatic", "world", "puck_x_link", (1, 0, 0), span=r, actuated=True),
+        _joint("puck_y", "prismatic", "puck_x_link", "puck_link", (0, 1, 0), span=r, actuated=True),
+        _joint(
+            "tilt1", "revolute", "puck_link", "tilt1_link", (1, 0, 0), span=math.pi / 2, xyz=pivot
+        ),
+        _joint("tilt2", "revolute", "tilt1_link", "bob_link", (0, 1, 0), span=math.pi / 2),
+    ]
+    return _robot("spherical_pendulum_puck", links, joints)
 
 
 def _build_two_mass_spring(p: TwoMassSpringParams) -> tuple[yourdfpy.Robot, list[str]]:
     r, d = p.travel_half_length, p.spacing
+    coil_pose = {"xyz": (d / 2, 0.0, 0.0), "rpy": (0.0, math.pi / 2, 0.0)}
     links = [
-        yourdfpy.Link(
-            name="world",
-            visuals=[
-                _box("wall", (0.02, 0.3, 0.3), "steel", xyz=(-r - 0.15, 0.0, 0.0)),
-                _box("rail", (2 * r + d + 0.5, 0.04, 0.01), "ground", xyz=(d / 2, 0.0, -0.055)),
-            ],
+        _link(
+            "world",
+            None,
+            _box("wall", (0.02, 0.3, 0.3), "steel", xyz=(-r - 0.15, 0.0, 0.0)),
+            _box("rail", (2 * r + d + 0.5, 0.04, 0.01), "ground", xyz=(d / 2, 0.0, -0.055)),
         ),
-        yourdfpy.Link(
-            name="mass1_link",
-            inertial=_inertial(p.mass1),
-            visuals=[
-                _box("mass1_body", (0.1, 0.1, 0.1), "blue"),
-                _cylinder(
-                    "spring_coil",
-                    0.01,
-                    d - 0.1,
-                    "green",
-                    xyz=(d / 2, 0.0, 0.0),
-                    rpy=(0.0, math.pi / 2, 0.0),
-                ),
-            ],
+        _link(
+            "mass1_link",
+            _inertial(p.mass1),
+            _box("mass1_body", (0.1, 0.1, 0.1), "blue"),
+            _cylinder("spring_coil", 0.01, d - 0.1, "green", **coil_pose),
         ),
-        yourdfpy.Link(
-            name="mass2_link",
-            inertial=_inertial(p.mass2),
-            visuals=[_box("mass2_body", (0.1, 0.1, 0.1), "orange")],
-        ),
+        _link("mass2_link", _inertial(p.mass2), _box("mass2_body", (0.1, 0.1, 0.1), "orange")),
     ]
     joints = [
+        _joint("mass1", "prismatic", "world", "mass1_link", (1, 0, 0), span=r, actuated=True),
         _joint(
-            "mass1", "prismatic", "world", "mass1_link", (1, 0, 0), limits=(-r, r), actuated=True
-        ),
-        _joint(
-            "spring",
-            "prismatic",
-            "mass1_link",
-            "mass2_link",
-            (1, 0, 0),
-            xyz=(d, 0.0, 0.0),
-            limits=(-r, r),
-            actuated=False,
+            "spring", "prismatic", "mass1_link", "mass2_link", (1, 0, 0), span=r, xyz=(d, 0.0, 0.0)
         ),
     ]
-    return yourdfpy.Robot(name="two_mass_spring", links=links, joints=joints), ["mass1"]
+    return _robot("two_mass_spring", links, joints)
 
 
 # ---------------------------------------------------------------------------- registry
@@ -945,7 +777,7 @@ class ModelSpec:
             )
         if "gravity" in opts:
             extras["gravity [m/s^2]"] = repr(tuple(opts["gravity"]))
-        return _to_xml(robot, [_transmission(j) for j in actuated], self.name, params, extras)
+        return _to_xml(robot, actuated, self.name, params, extras)
 
 
 MODELS: dict[str, ModelSpec] = {
