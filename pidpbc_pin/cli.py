@@ -385,17 +385,6 @@ def _resolved_q_star(args: argparse.Namespace, robot: Robot) -> np.ndarray:
     return np.array(picked.q_star)
 
 
-def _tolerance(text: str) -> float:
-    """argparse type of --tol / --equilibrium-tol: a number in (0, 1)."""
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from exc
-    if not 0.0 < value < 1.0:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}")
-    return value
-
-
 def _write_outputs(traj: Trajectory, out: Path, stem: str, progress: bool) -> list[Path]:
     """The trajectory (NPZ and CSV) first, then the plots (PNG) and the HTML animation.
 
@@ -722,6 +711,111 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 # ---------------------------------------------------------------------------- entry point
+def _short(x: float) -> str:
+    """A tolerance as the help texts print it: 1e-8, not 1e-08."""
+    mantissa, _, exponent = f"{x:.0e}".partition("e")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def _tolerance(text: str) -> float:
+    """argparse type of --tol / --equilibrium-tol: a number in (0, 1)."""
+    try:
+        value = float(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from exc
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}")
+    return value
+
+
+#: The arguments that several sub-commands share: their names (the first is the key) and
+#: ``add_argument``'s keywords; a sub-command may override a keyword (a help text).
+_SHARED: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
+    "urdf": (("urdf",), {"help": "URDF file, or the name of a bundled model"}),
+    "--actuated": (("--actuated",), {"nargs": "+", "metavar": "J", "help": ACTUATED_HELP}),
+    "--q-star": (
+        ("--q-star",),
+        {
+            "nargs": "+",
+            "required": True,
+            "metavar": "Q",
+            "help": "equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
+            "equilibrium nearest to q = 0 (or to --near)",
+        },
+    ),
+    "--near": (
+        ("--near",),
+        {
+            "nargs": "+",
+            "type": float,
+            "metavar": "Q",
+            "help": "with --q-star nearest: the guess, n numbers or the unactuated ones "
+            "(e.g. --near 3.14 0 for a pendulum's upright state)",
+        },
+    ),
+    "--samples": (
+        ("--samples",),
+        {
+            "type": int,
+            "default": DEFAULT_SAMPLES,
+            "help": f"sampled configurations ({DEFAULT_SAMPLES})",
+        },
+    ),
+    "--seed": (
+        ("--seed",),
+        {"type": int, "default": DEFAULT_SEED, "help": f"seed of the samples ({DEFAULT_SEED})"},
+    ),
+    "--tol": (("--tol",), {"type": _tolerance, "metavar": "RTOL"}),
+    "--equilibrium-tol": (
+        ("--equilibrium-tol",),
+        {
+            "type": _tolerance,
+            "metavar": "RTOL",
+            "help": "relative tolerance on grad V_u(q_u*) = 0 (default "
+            f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
+        },
+    ),
+    "--no-cancel": (
+        ("--no-cancel",),
+        {"action": "store_true", "help": "do not cancel V_a (Prop. 4; needs A8)"},
+    ),
+    "--inertia-check": (
+        ("--inertia-check",),
+        {
+            "choices": INERTIA_CHECKS,
+            "default": INERTIA_CHECKS[0],
+            "help": "a moving link's non-physical inertia (triangle inequality, indefinite): "
+            "error, or load it with a warning (planar models with unused axes) or a note",
+        },
+    ),
+    # -v/-q: the level of the library's log records on stderr (``logging``), and the
+    # progress bars (shown on a terminal unless -q)
+    "-v": (
+        ("-v", "--verbose"),
+        {
+            "action": "count",
+            "default": 0,
+            "help": "more log records on stderr: -v the steps of the long calls (INFO), "
+            "-vv all (DEBUG)",
+        },
+    ),
+    "-q": (
+        ("-q", "--quiet"),
+        {
+            "action": "count",
+            "default": 0,
+            "help": "no progress bar; -qq also no warnings (errors only)",
+        },
+    ),
+}
+
+
+def _shared(parser: argparse.ArgumentParser, key: str, **overrides: Any) -> None:
+    """Add the shared argument ``key`` of :data:`_SHARED` to ``parser``."""
+    names, keywords = _SHARED[key]
+    parser.add_argument(*names, **{**keywords, **overrides})
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``pidpbc`` parser: one sub-command a builder (``check``, ``tune``, ``simulate``,
     ``equilibria``, ``demo``)."""
@@ -744,39 +838,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _add_urdf(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("urdf", help="URDF file, or the name of a bundled model")
-
-
-def _add_inertia_check(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--inertia-check",
-        choices=INERTIA_CHECKS,
-        default=INERTIA_CHECKS[0],
-        help="a moving link's non-physical inertia (triangle inequality, indefinite): "
-        "error, or load it with a warning (planar models with unused axes) or a note",
-    )
-
-
 def _add_check(sub: Any) -> None:
     """``pidpbc check``: the class check A1-A4, A6, A8, A9 (or every actuation)."""
     c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF")
-    _add_urdf(c)
-    c.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
-    c.add_argument(
-        "--samples",
-        type=int,
-        default=DEFAULT_SAMPLES,
-        help=f"sampled configurations ({DEFAULT_SAMPLES})",
-    )
-    c.add_argument(
-        "--seed", type=int, default=DEFAULT_SEED, help=f"seed of the samples ({DEFAULT_SEED})"
-    )
+    for key in ("urdf", "--actuated", "--samples", "--seed"):
+        _shared(c, key)
     c.add_argument("--json", action="store_true", help="print the report as JSON")
-    c.add_argument(
+    _shared(
+        c,
         "--tol",
-        type=_tolerance,
-        metavar="RTOL",
         help="relative tolerance of the identities A2-A4, A6, A8 (default "
         f"{_short(DEFAULT_TOLERANCE)}; CAD exports with centres of mass microns off their axes "
         f"need about {_short(CAD_TOLERANCE)})",
@@ -792,25 +862,16 @@ def _add_check(sub: Any) -> None:
         metavar="K",
         help="with --all-actuations: largest number of actuated joints (n - 1)",
     )
-    _add_inertia_check(c)
-    _add_verbosity(c)
+    for key in ("--inertia-check", "-v", "-q"):
+        _shared(c, key)
     c.set_defaults(func=_cmd_check)
 
 
 def _add_tune(sub: Any) -> None:
     """``pidpbc tune``: gains meeting A5 and A7 on a domain, best decay rate or region."""
     t = sub.add_parser("tune", help="tune PID-PBC gains (A5, A7 on a domain, max decay rate)")
-    _add_urdf(t)
-    t.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
-    t.add_argument(
-        "--q-star",
-        nargs="+",
-        required=True,
-        metavar="Q",
-        help="equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
-        "equilibrium nearest to q = 0 (or to --near)",
-    )
-    _add_near(t)
+    for key in ("urdf", "--actuated", "--q-star", "--near"):
+        _shared(t, key)
     t.add_argument(
         "--domain",
         nargs="+",
@@ -825,19 +886,9 @@ def _add_tune(sub: Any) -> None:
         default="decay",
         help="maximise the decay rate (default) or the certified region",
     )
-    _add_no_cancel(t)
-    t.add_argument(
-        "--samples",
-        type=int,
-        default=DEFAULT_SAMPLES,
-        help=f"sampled configurations ({DEFAULT_SAMPLES})",
-    )
-    t.add_argument(
-        "--seed",
-        type=int,
-        default=DEFAULT_SEED,
-        help=f"seed of the samples and search ({DEFAULT_SEED})",
-    )
+    _shared(t, "--no-cancel")
+    _shared(t, "--samples")
+    _shared(t, "--seed", help=f"seed of the samples and search ({DEFAULT_SEED})")
     t.add_argument(
         "--maxiter",
         type=int,
@@ -845,26 +896,9 @@ def _add_tune(sub: Any) -> None:
         help=f"generations of the search ({DEFAULT_MAXITER})",
     )
     t.add_argument("--json", action="store_true", help="print the result as JSON")
-    _add_inertia_check(t)
-    _add_verbosity(t)
+    for key in ("--inertia-check", "-v", "-q"):
+        _shared(t, key)
     t.set_defaults(func=_cmd_tune)
-
-
-def _add_near(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--near",
-        nargs="+",
-        type=float,
-        metavar="Q",
-        help="with --q-star nearest: the guess, n numbers or the unactuated ones "
-        "(e.g. --near 3.14 0 for a pendulum's upright state)",
-    )
-
-
-def _add_no_cancel(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--no-cancel", action="store_true", help="do not cancel V_a (Prop. 4; needs A8)"
-    )
 
 
 def _add_simulate(sub: Any) -> None:
@@ -879,36 +913,22 @@ def _add_simulate(sub: Any) -> None:
         "stopped early, or reached --t-final too far from q*), or the robot is outside the "
         "class; 2 bad input; 130 interrupted. The files are written in every case.",
     )
-    _add_urdf(s)
-    s.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
+    _shared(s, "urdf")
+    _shared(s, "--actuated")
     s.add_argument(
         "--gains",
         required=True,
         help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. (ke, ka, ku required; KP and KI "
         "default to 1, KD to 0; 'pidpbc tune' prints such a line)",
     )
-    s.add_argument(
-        "--q-star",
-        nargs="+",
-        required=True,
-        metavar="Q",
-        help="equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
-        "equilibrium nearest to q = 0 (or to --near)",
-    )
-    _add_near(s)
-    s.add_argument(
+    _shared(s, "--q-star")
+    _shared(s, "--near")
+    _shared(
+        s,
         "--tol",
-        type=_tolerance,
-        metavar="RTOL",
         help=f"relative tolerance of the class check (default {_short(DEFAULT_TOLERANCE)})",
     )
-    s.add_argument(
-        "--equilibrium-tol",
-        type=_tolerance,
-        metavar="RTOL",
-        help="relative tolerance on grad V_u(q_u*) = 0 (default "
-        f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
-    )
+    _shared(s, "--equilibrium-tol")
     s.add_argument("--q0", nargs="+", type=float, metavar="Q", help="initial q (default q*)")
     s.add_argument("--v0", nargs="+", type=float, metavar="V", help="initial qdot (default 0)")
     s.add_argument(
@@ -925,7 +945,7 @@ def _add_simulate(sub: Any) -> None:
         metavar="X",
         help="T Q1 .. Qn: new q* from time T [s] on (repeatable)",
     )
-    _add_no_cancel(s)
+    _shared(s, "--no-cancel")
     s.add_argument(
         "--filtered",
         nargs=2,
@@ -939,40 +959,16 @@ def _add_simulate(sub: Any) -> None:
         metavar="DT",
         help="sampled-data control period [s] (default: continuous control)",
     )
-    _add_simulate_outputs(s)
-    _add_verbosity(s)
-    _add_inertia_check(s)
-    s.set_defaults(func=_cmd_simulate)
-
-
-def _add_simulate_outputs(parser: argparse.ArgumentParser) -> None:
-    """``simulate --out`` and ``--json``: where the files go, what stdout says."""
-    parser.add_argument("--out", required=True, help="output directory")
-    parser.add_argument(
+    s.add_argument("--out", required=True, help="output directory")
+    s.add_argument(
         "--json",
         action="store_true",
         help="print a JSON summary on stdout (status, converged, final error, settling "
         "time, files written) instead of the text",
     )
-
-
-def _add_verbosity(parser: argparse.ArgumentParser) -> None:
-    """``-v``/``-q``: the level of the library's log records on stderr (``logging``), and
-    the progress bars (shown on a terminal unless -q)."""
-    parser.add_argument(
-        "-v",
-        "--verbose",
-        action="count",
-        default=0,
-        help="more log records on stderr: -v the steps of the long calls (INFO), -vv all (DEBUG)",
-    )
-    parser.add_argument(
-        "-q",
-        "--quiet",
-        action="count",
-        default=0,
-        help="no progress bar; -qq also no warnings (errors only)",
-    )
+    for key in ("-v", "-q", "--inertia-check"):
+        _shared(s, key)
+    s.set_defaults(func=_cmd_simulate)
 
 
 def _add_equilibria(sub: Any) -> None:
@@ -980,24 +976,15 @@ def _add_equilibria(sub: Any) -> None:
     e = sub.add_parser(
         "equilibria", help="list the assignable equilibria q* and their type (hanging, upright)"
     )
-    _add_urdf(e)
-    e.add_argument("--actuated", nargs="+", metavar="J", help=ACTUATED_HELP)
-    _add_inertia_check(e)
+    for key in ("urdf", "--actuated", "--inertia-check"):
+        _shared(e, key)
     e.add_argument("--q-a", nargs="+", type=float, metavar="Q", help="q_a* of the list (0)")
-    e.add_argument(
+    _shared(
+        e,
         "--near",
-        nargs="+",
-        type=float,
-        metavar="Q",
         help="print only the equilibrium nearest to this q (n numbers, or the unactuated ones)",
     )
-    e.add_argument(
-        "--equilibrium-tol",
-        type=_tolerance,
-        metavar="RTOL",
-        help="relative tolerance on grad V_u(q_u*) = 0 (default "
-        f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
-    )
+    _shared(e, "--equilibrium-tol")
     e.add_argument(
         "--starts",
         type=int,
@@ -1005,7 +992,8 @@ def _add_equilibria(sub: Any) -> None:
         help=f"starts of the multi-start root find ({DEFAULT_STARTS})",
     )
     e.add_argument("--json", action="store_true", help="print the list as JSON")
-    _add_verbosity(e)
+    _shared(e, "-v")
+    _shared(e, "-q")
     e.set_defaults(func=_cmd_equilibria)
 
 
@@ -1018,20 +1006,10 @@ def _add_demo(sub: Any) -> None:
         "'pidpbc simulate'), 1 when one did not, 2 bad input, 130 interrupted.",
     )
     d.add_argument("--out", default="out", help="output directory (out/)")
-    d.add_argument(
-        "--samples",
-        type=int,
-        default=DEFAULT_SAMPLES,
-        help=f"samples for the checks ({DEFAULT_SAMPLES})",
-    )
-    _add_verbosity(d)
+    _shared(d, "--samples", help=f"samples for the checks ({DEFAULT_SAMPLES})")
+    _shared(d, "-v")
+    _shared(d, "-q")
     d.set_defaults(func=_cmd_demo)
-
-
-def _short(x: float) -> str:
-    """A tolerance as the help texts print it: 1e-8, not 1e-08."""
-    mantissa, _, exponent = f"{x:.0e}".partition("e")
-    return f"{mantissa}e{int(exponent)}"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
