@@ -253,20 +253,14 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
     return _Layout(names, kinds, n - m, m)
 
 
-def _position_unit(layout: _Layout, i: int, angles: str) -> tuple[str, float]:
+def _unit(layout: _Layout, i: int, angles: str, rate: bool = False) -> tuple[str, float]:
+    """Unit and scale of coordinate i's position, or of its velocity when ``rate``."""
+    per = "/s" if rate else ""
     if layout.kinds[i] is None:
         return "", 1.0
     if layout.angular(i):
-        return ("[deg]", _DEG) if angles == "deg" else ("[rad]", 1.0)
-    return "[m]", 1.0
-
-
-def _velocity_unit(layout: _Layout, i: int, angles: str) -> tuple[str, float]:
-    if layout.kinds[i] is None:
-        return "", 1.0
-    if layout.angular(i):
-        return ("[deg/s]", _DEG) if angles == "deg" else ("[rad/s]", 1.0)
-    return "[m/s]", 1.0
+        return (f"[deg{per}]", _DEG) if angles == "deg" else (f"[rad{per}]", 1.0)
+    return f"[m{per}]", 1.0
 
 
 def _force_unit(layout: _Layout, i: int) -> str:
@@ -391,13 +385,19 @@ def _finish(
         fig.suptitle(title)
 
 
+def _handles(ax: Axes, count: int) -> list[Any]:
+    """The first line of each of ``count`` trajectories drawn in ``ax`` (set points left out)."""
+    lines = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
+    return lines[:count]
+
+
 def _sweep_legend(fig: FigureBase, ax: Axes, count: int, below: bool = False) -> None:
     """One legend entry per trajectory, above the figure (below it when a title takes the
     top), from the lines of ``ax``."""
-    handles = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
+    handles = _handles(ax, count)
     fig.legend(
-        handles=handles[:count],
-        labels=[h.get_label() for h in handles[:count]],
+        handles=handles,
+        labels=[h.get_label() for h in handles],
         loc="outside lower center" if below else "outside upper center",
         ncols=min(count, 6),
         fontsize="small",
@@ -406,47 +406,58 @@ def _sweep_legend(fig: FigureBase, ax: Axes, count: int, below: bool = False) ->
 
 def _axes_legend(ax: Axes, count: int) -> None:
     """One legend entry per trajectory inside ``ax`` (the caller's figure is left alone)."""
-    handles = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
-    ax.legend(handles=handles[:count], fontsize="small")
+    ax.legend(handles=_handles(ax, count), fontsize="small")
 
 
 # --------------------------------------------------------------------------- drawers
-def _draw_positions(
-    axes: Sequence[Axes], items: list[_Item], layout: _Layout, angles: str
+def _draw_coordinates(
+    axes: Sequence[Axes], items: list[_Item], layout: _Layout, angles: str, field: str
 ) -> list[Axes]:
+    """One axes per coordinate: its positions (``field="q"``, with the set points dashed)
+    or its velocities (``field="v"``)."""
+    base = "q" if field == "q" else r"\dot q"
     for i, ax in enumerate(axes):
-        unit, scale = _position_unit(layout, i, angles)
+        unit, scale = _unit(layout, i, angles, rate=field == "v")
+        symbol = layout.symbol(i, base)
         for it in items:
             ax.plot(
                 np.asarray(it.traj.t, dtype=float),
-                np.asarray(it.traj.q, dtype=float)[:, i] * scale,
+                _required(it.traj, field, 2)[:, i] * scale,
                 color=it.color,
-                label=it.label or layout.symbol(i),
-                gid=f"q[{i}]",
+                label=it.label or symbol,
+                gid=f"{field}[{i}]",
             )
-        _draw_setpoints(ax, items, i, scale)
-        ax.set_ylabel(f"{layout.symbol(i)} {layout.names[i]} {unit}".rstrip())
-    axes[0].set_title("positions")
-    return list(axes)
-
-
-def _draw_velocities(
-    axes: Sequence[Axes], items: list[_Item], layout: _Layout, angles: str
-) -> list[Axes]:
-    for i, ax in enumerate(axes):
-        unit, scale = _velocity_unit(layout, i, angles)
-        for it in items:
-            ax.plot(
-                np.asarray(it.traj.t, dtype=float),
-                _required(it.traj, "v", 2)[:, i] * scale,
-                color=it.color,
-                label=it.label or layout.symbol(i, r"\dot q"),
-                gid=f"v[{i}]",
-            )
-        symbol = layout.symbol(i, r"\dot q")
+        if field == "q":
+            _draw_setpoints(ax, items, i, scale)
         ax.set_ylabel(f"{symbol} {layout.names[i]} {unit}".rstrip())
-    axes[0].set_title("velocities")
+    axes[0].set_title("positions" if field == "q" else "velocities")
     return list(axes)
+
+
+def _columns(
+    axes: object, counts: Sequence[int], what: str, size: tuple[float, float]
+) -> tuple[Figure, list[list[Axes]]]:
+    """Columns of stacked Axes, ``counts[k]`` in column k: side by side on a new Figure of
+    ``size`` [inches], or the caller's ``axes`` split in that order."""
+    if axes is not None:
+        fig, axs, _ = _panels(axes, sum(counts), what, (0.0, 0.0))
+        starts = np.cumsum([0, *counts])
+        return fig, [axs[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True)]
+    fig = _figure(*size)
+    subs = _subfigures(fig, len(counts))
+    return fig, [
+        list(sub.subplots(c, 1, sharex=True, squeeze=False)[:, 0])
+        for sub, c in zip(subs, counts, strict=True)
+    ]
+
+
+def _draw_motion(
+    groups: list[list[Axes]], items: list[_Item], layout: _Layout, angles: str, show_tau: bool
+) -> None:
+    """The columns positions, velocities and input of :func:`_columns`' ``groups``."""
+    _draw_coordinates(groups[0], items, layout, angles, "q")
+    _draw_coordinates(groups[1], items, layout, angles, "v")
+    _draw_input(groups[2], items, layout, show_tau)
 
 
 def _gain_series(traj: TrajectoryLike, m: int) -> tuple[FloatArray, str]:
@@ -681,12 +692,7 @@ def plot_positions(
     Raises:
         ConfigurationError: a bad trajectory or unit, or ``axes`` not n distinct Axes.
     """
-    _check_angles(angles)
-    items, layout = _items([traj], None, robot)
-    fig, axs, own = _panels(axes, layout.n, "plot_positions", (7.0, 1.0 + 1.8 * layout.n))
-    _draw_positions(axs, items, layout, angles)
-    _finish(axs, items, title, fig, own=own)
-    return fig
+    return _plot_coordinates(traj, "q", angles, title, robot, axes, "plot_positions")
 
 
 def plot_velocities(
@@ -714,10 +720,23 @@ def plot_velocities(
     Raises:
         ConfigurationError: a bad trajectory or unit, or ``axes`` not n distinct Axes.
     """
+    return _plot_coordinates(traj, "v", angles, title, robot, axes, "plot_velocities")
+
+
+def _plot_coordinates(
+    traj: TrajectoryLike,
+    field: str,
+    angles: str,
+    title: str | None,
+    robot: Robot | None,
+    axes: object,
+    what: str,
+) -> Figure:
+    """:func:`plot_positions` (``field="q"``) or :func:`plot_velocities` (``"v"``)."""
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
-    fig, axs, own = _panels(axes, layout.n, "plot_velocities", (7.0, 1.0 + 1.8 * layout.n))
-    _draw_velocities(axs, items, layout, angles)
+    fig, axs, own = _panels(axes, layout.n, what, (7.0, 1.0 + 1.8 * layout.n))
+    _draw_coordinates(axs, items, layout, angles, field)
     _finish(axs, items, title, fig, own=own)
     return fig
 
@@ -808,21 +827,6 @@ def plot_lyapunov(
     return fig
 
 
-def _trajectory_counts(
-    items: list[_Item], layout: _Layout, has_lyap: bool
-) -> tuple[int, int, int, int]:
-    """Panels of the columns of :func:`plot_trajectory`: positions, velocities, input, H_d."""
-    return layout.n, layout.n, _input_panels(items, layout), int(has_lyap)
-
-
-def _split(axs: list[Axes], counts: Sequence[int]) -> list[list[Axes]]:
-    out, k = [], 0
-    for c in counts:
-        out.append(axs[k : k + c])
-        k += c
-    return out
-
-
 def plot_trajectory(
     traj: TrajectoryLike,
     *,
@@ -856,43 +860,19 @@ def plot_trajectory(
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
     has_lyap = validation.flag("lyapunov", lyapunov) and bool(_lyapunov_series(traj))
-    counts = _trajectory_counts(items, layout, has_lyap)
-    if axes is not None:
-        fig, axs, _ = _panels(axes, sum(counts), "plot_trajectory", (0.0, 0.0))
-        groups = _split(axs, counts)
-    else:
-        ncol = 4 if has_lyap else 3
-        rows = max(layout.n, layout.m + 1)
-        fig = _figure(4.2 * ncol, 1.0 + 1.7 * rows)
-        subs = _subfigures(fig, ncol)
-        groups = [
-            list(sub.subplots(c, 1, sharex=True, squeeze=False)[:, 0])
-            for sub, c in zip(subs, counts, strict=False)
-        ]
+    counts = [layout.n, layout.n, _input_panels(items, layout)] + [1] * has_lyap
+    size = (4.2 * len(counts), 1.0 + 1.7 * max(layout.n, layout.m + 1))
+    fig, groups = _columns(axes, counts, "plot_trajectory", size)
     own = axes is None
-    _draw_positions(groups[0], items, layout, angles)
-    _draw_velocities(groups[1], items, layout, angles)
-    _draw_input(groups[2], items, layout, show_tau)
+    _draw_motion(groups, items, layout, angles, show_tau)
     if has_lyap:
         _draw_lyapunov(groups[3][0], items, 1e-6, 1e-9)
     for group in groups:
-        if group:
-            _finish(group, items, None, group[0].figure or fig, own=own)
+        _finish(group, items, None, group[0].figure or fig, own=own)
     name = getattr(traj, "robot_name", None) if own else None
     if title or name:
         fig.suptitle(title or str(name))
     return fig
-
-
-def _sweep_counts(quantity: str, items: list[_Item], layout: _Layout) -> list[int]:
-    """Panels of :func:`plot_sweep` by group, in the order drawn."""
-    if quantity == "all":
-        return [layout.n, layout.n, _input_panels(items, layout)]
-    return [
-        {"positions": layout.n, "velocities": layout.n, "lyapunov": 1}.get(
-            quantity, _input_panels(items, layout)
-        )
-    ]
 
 
 def plot_sweep(
@@ -937,22 +917,13 @@ def plot_sweep(
             f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}"
         )
     items, layout = _items(trajs, labels, robot)
-    counts = _sweep_counts(quantity, items, layout)
     own = axes is None
+    counts = {"positions": layout.n, "velocities": layout.n, "lyapunov": 1}
+    inputs = _input_panels(items, layout)
     if quantity == "all":
-        if own:
-            rows = max(layout.n, layout.m + 1)
-            fig = _figure(12.6, 1.4 + 1.7 * rows)
-            groups = [
-                list(sub.subplots(c, 1, sharex=True, squeeze=False)[:, 0])
-                for sub, c in zip(_subfigures(fig, 3), counts, strict=True)
-            ]
-        else:
-            fig, axs, _ = _panels(axes, sum(counts), "plot_sweep", (0.0, 0.0))
-            groups = _split(axs, counts)
-        _draw_positions(groups[0], items, layout, angles)
-        _draw_velocities(groups[1], items, layout, angles)
-        _draw_input(groups[2], items, layout, False)
+        size = (12.6, 1.4 + 1.7 * max(layout.n, layout.m + 1))
+        fig, groups = _columns(axes, [layout.n, layout.n, inputs], "plot_sweep", size)
+        _draw_motion(groups, items, layout, angles, False)
         for group in groups:
             _finish(group, items, None, group[0].figure or fig, legend=False)
         if own:
@@ -963,11 +934,10 @@ def plot_sweep(
             fig.suptitle(title)
         return fig
     rows = {"positions": layout.n, "velocities": layout.n, "input": layout.m + 1}.get(quantity, 2)
-    fig, axs, own = _panels(axes, counts[0], "plot_sweep", (7.0, 1.4 + 1.8 * rows))
-    if quantity == "positions":
-        _draw_positions(axs, items, layout, angles)
-    elif quantity == "velocities":
-        _draw_velocities(axs, items, layout, angles)
+    count = counts.get(quantity, inputs)
+    fig, axs, own = _panels(axes, count, "plot_sweep", (7.0, 1.4 + 1.8 * rows))
+    if quantity in ("positions", "velocities"):
+        _draw_coordinates(axs, items, layout, angles, "q" if quantity == "positions" else "v")
     elif quantity == "input":
         _draw_input(axs, items, layout, False)
     else:
