@@ -491,6 +491,14 @@ def _numbers(
     return arr
 
 
+def _float(raw: str, message: str, source: str, **where: str) -> float:
+    """``raw`` as a float, or a URDFError with ``message`` (naming the element and value)."""
+    try:
+        return float(raw)
+    except ValueError as exc:
+        raise URDFError(message, source, **where) from exc
+
+
 def _origin(
     el: ET.Element | None, what: str, source: str, **where: str
 ) -> tuple[FloatArray, FloatArray]:
@@ -504,14 +512,9 @@ def _origin(
 def rpy_matrix(rpy: FloatArray) -> FloatArray:
     """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = (
-        math.cos(r),
-        math.sin(r),
-        math.cos(p),
-        math.sin(p),
-        math.cos(y),
-        math.sin(y),
-    )
+    cr, sr = math.cos(r), math.sin(r)
+    cp, sp = math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
     return np.array(
         [
             [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -543,12 +546,7 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
     mass = 0.0
     if mass_el is not None:
         raw = mass_el.get("value", "0")
-        try:
-            mass = float(raw)
-        except ValueError as exc:
-            raise URDFError(
-                f"link {name!r} has a non-numeric mass {raw!r}", source, link=name
-            ) from exc
+        mass = _float(raw, f"link {name!r} has a non-numeric mass {raw!r}", source, link=name)
         if not math.isfinite(mass) or mass < 0.0:
             raise URDFError(
                 f"link {name!r} has mass {mass}: a mass must be finite and >= 0",
@@ -562,12 +560,8 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
         vals = {}
         for k in keys:
             raw = inertia.get(k, "0")
-            try:
-                vals[k] = float(raw)
-            except ValueError as exc:
-                raise URDFError(
-                    f"link {name!r} has a non-numeric inertia {k}={raw!r}", source, link=name
-                ) from exc
+            what = f"link {name!r} has a non-numeric inertia {k}={raw!r}"
+            vals[k] = _float(raw, what, source, link=name)
             if not math.isfinite(vals[k]):
                 raise URDFError(
                     f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
@@ -681,12 +675,8 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
     raw = limit.get(key)
     if raw is None:
         return None
-    try:
-        val = float(raw)
-    except ValueError as exc:
-        raise URDFError(
-            f"joint {jname!r} has a non-numeric limit {key}={raw!r}", source, joint=jname
-        ) from exc
+    what = f"joint {jname!r} has a non-numeric limit {key}={raw!r}"
+    val = _float(raw, what, source, joint=jname)
     if math.isnan(val):
         raise URDFError(f"joint {jname!r} has limit {key}={raw!r} (NaN)", source, joint=jname)
     return val

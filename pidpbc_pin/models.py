@@ -40,6 +40,7 @@ import numpy as np
 from lxml import etree
 
 from ._lazy import LazyModule
+from ._urdf import rpy_matrix
 from .errors import ModelParameterError, UnknownModelError, URDFError
 from .robot import Robot
 
@@ -333,17 +334,7 @@ def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = 
     """Homogeneous 4x4 transform from a translation and roll-pitch-yaw angles [m, rad]."""
     T = np.eye(4)
     if rpy is not None:
-        roll, pitch, yaw = (float(a) for a in rpy)
-        cr, sr = math.cos(roll), math.sin(roll)
-        cp, sp = math.cos(pitch), math.sin(pitch)
-        cy, sy = math.cos(yaw), math.sin(yaw)
-        T[:3, :3] = np.array(
-            [
-                [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                [-sp, cp * sr, cp * cr],
-            ]
-        )
+        T[:3, :3] = rpy_matrix(np.array(rpy, dtype=float))
     T[:3, 3] = [float(x) for x in xyz]
     return T
 
