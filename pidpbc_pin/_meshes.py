@@ -47,7 +47,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from . import _urdf
-from .errors import MeshRefusedWarning, URDFError
+from .errors import MeshRefusedWarning
 
 if TYPE_CHECKING:
     import pinocchio as pin
@@ -370,24 +370,19 @@ def sandbox_visuals(
     root = ET.fromstring(xml)
     box = MeshSandbox(roots, folder, max_bytes, source)
     changed = False
-    for link in root.findall("link"):
+    for link, visual, geom, mesh in _urdf.visual_meshes(root):
         lname = link.get("name", "?")
-        for visual in link.findall("visual"):
-            geom = visual.find("geometry")
-            mesh = geom.find("mesh") if geom is not None else None
-            if geom is None or mesh is None:
-                continue
-            name = mesh.get("filename", "")
-            try:
-                copy = box.mesh(name, lname)
-            except (_Refused, OSError) as exc:
-                box.warn("mesh", name, f"link {lname!r}", str(exc), "drawn as a primitive")
-                _to_primitive(link, visual, geom, source)
-                changed = True
-                continue
-            if copy is not None:
-                mesh.set("filename", copy)
-                changed = True
+        name = mesh.get("filename", "")
+        try:
+            copy = box.mesh(name, lname)
+        except (_Refused, OSError) as exc:
+            box.warn("mesh", name, f"link {lname!r}", str(exc), "drawn as a primitive")
+            _urdf.to_primitive(link, visual, geom, source)
+            changed = True
+            continue
+        if copy is not None:
+            mesh.set("filename", copy)
+            changed = True
     changed = _urdf_textures(root, box) or changed
     return ET.tostring(root, encoding="unicode") if changed else xml
 
@@ -399,40 +394,21 @@ def confine(xml: str, folder: str, source: str) -> str:
     root = ET.fromstring(xml)
     inside = os.path.realpath(folder)
     changed = False
-    for link in root.findall("link"):
-        for visual in link.findall("visual"):
-            geom = visual.find("geometry")
-            mesh = geom.find("mesh") if geom is not None else None
-            if geom is None or mesh is None:
-                continue
-            name = mesh.get("filename", "")
-            if os.path.isabs(name) and _inside(os.path.realpath(name), [inside]):
-                continue
-            owner = f"link {link.get('name', '?')!r}"
-            warnings.warn(
-                MeshRefusedWarning(
-                    "mesh", name, owner, "not a file the sandbox checked",
-                    "drawn as a primitive", source,
-                ),
-                stacklevel=4,
-            )  # fmt: skip
-            _to_primitive(link, visual, geom, source)
-            changed = True
+    for link, visual, geom, mesh in _urdf.visual_meshes(root):
+        name = mesh.get("filename", "")
+        if os.path.isabs(name) and _inside(os.path.realpath(name), [inside]):
+            continue
+        owner = f"link {link.get('name', '?')!r}"
+        warnings.warn(
+            MeshRefusedWarning(
+                "mesh", name, owner, "not a file the sandbox checked",
+                "drawn as a primitive", source,
+            ),
+            stacklevel=4,
+        )  # fmt: skip
+        _urdf.to_primitive(link, visual, geom, source)
+        changed = True
     return ET.tostring(root, encoding="unicode") if changed else xml
-
-
-def _to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source: str) -> None:
-    """Replace a visual's geometry (and origin) by the primitive of its link's inertia."""
-    try:
-        inl = _urdf.read_inertial(link, source)
-    except URDFError:
-        inl = None
-    # the primitive a missing mesh gets (the same function draws both)
-    origin, new_geom = _urdf.primitive_geometry_element(inl)
-    for old in visual.findall("origin") + [geom]:
-        visual.remove(old)
-    visual.insert(0, new_geom)
-    visual.insert(0, origin)
 
 
 def _urdf_textures(root: ET.Element, box: MeshSandbox) -> bool:

@@ -1027,33 +1027,44 @@ def primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Ele
     return origin, geometry
 
 
+def visual_meshes(
+    root: ET.Element,
+) -> Iterator[tuple[ET.Element, ET.Element, ET.Element, ET.Element]]:
+    """(link, visual, geometry, mesh) of every visual mesh of a URDF, in document order."""
+    for link in root.findall("link"):
+        for visual in link.findall("visual"):
+            geom = visual.find("geometry")
+            mesh = geom.find("mesh") if geom is not None else None
+            if geom is not None and mesh is not None:
+                yield link, visual, geom, mesh
+
+
+def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source: str) -> None:
+    """Replace a visual's geometry (and origin) by the primitive of its link's inertia: the
+    one drawing of a mesh that is missing or refused."""
+    try:
+        inl = read_inertial(link, source)
+    except URDFError:
+        inl = None
+    origin, new_geom = primitive_geometry_element(inl)
+    for old in visual.findall("origin") + [geom]:
+        visual.remove(old)
+    visual.insert(0, new_geom)
+    visual.insert(0, origin)
+
+
 def visual_xml(xml: str, dirs: Sequence[str], source: str, replace_all: bool = False) -> str:
     """The URDF text with every visual mesh that cannot be found (every mesh when
     ``replace_all``) replaced by a primitive from the link's inertial, with a
     :class:`MeshNotFoundWarning` naming the files."""
     root = ET.fromstring(xml)
     replaced: list[tuple[str, str]] = []
-    for link in root.findall("link"):
-        for visual in link.findall("visual"):
-            geom = visual.find("geometry")
-            if geom is None:
-                continue
-            mesh = geom.find("mesh")
-            if mesh is None:
-                continue
-            filename = mesh.get("filename", "")
-            if not replace_all and _resolve_mesh(filename, dirs) is not None:
-                continue
-            try:
-                inl = read_inertial(link, source)
-            except URDFError:
-                inl = None
-            origin, new_geom = primitive_geometry_element(inl)
-            for old in visual.findall("origin") + [geom]:
-                visual.remove(old)
-            visual.insert(0, new_geom)
-            visual.insert(0, origin)
-            replaced.append((link.get("name", "?"), filename))
+    for link, visual, geom, mesh in visual_meshes(root):
+        filename = mesh.get("filename", "")
+        if not replace_all and _resolve_mesh(filename, dirs) is not None:
+            continue
+        to_primitive(link, visual, geom, source)
+        replaced.append((link.get("name", "?"), filename))
     if not replaced:
         return xml
     what = "could not be loaded" if replace_all else "not found"

@@ -430,14 +430,16 @@ def _summary(traj: Trajectory) -> str:
     """Two lines: why the run ended, its settling time and final error; whether it converged
     (``Trajectory.convergence()``: "converged: ..." or "did not converge: ..." with the final
     error, the final velocity and the tolerances)."""
-    err = traj.final_error()
     ts = traj.segments()[-1].settling_time(reference="peak")
     return (
         f"status {traj.status}; settling time (2 % of peak error, last set point) {ts:.3f} s; "
-        "final error "
-        + ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err, strict=True))
-        + f"\n{traj.convergence().reason}"
+        f"final error {_errors(traj, traj.final_error())}\n{traj.convergence().reason}"
     )
+
+
+def _errors(traj: Trajectory, err: np.ndarray) -> str:
+    """``pole +1.00e-05, cart -2.00e-06``: an error per coordinate."""
+    return ", ".join(f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err, strict=True))
 
 
 # ---------------------------------------------------------------------------- commands
@@ -675,37 +677,28 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     status = EXIT_OK
     for cancel, stem in ((False, "demo_prop4"), (True, "demo_prop3")):
         ctrl = sc.controller(robot, cancel_potential=cancel)
-        if cancel is False:
-            op = ctrl.check_gains(samples=args.samples, domain=dict(sc.operating_range))
+        if not cancel:
             print()
-            print(op)
-        label = (
-            "without cancellation of V_a (Prop. 4)" if not cancel else "with cancellation (Prop. 3)"
-        )
+            print(ctrl.check_gains(samples=args.samples, domain=dict(sc.operating_range)))
+        label = "with cancellation (Prop. 3)" if cancel else "without cancellation of V_a (Prop. 4)"
         t0 = time.perf_counter()
         with _Progress(f"simulate {stem}", not args.quiet) as progress:
             traj = sc.simulate(ctrl, progress=progress)
         wall = time.perf_counter() - t0
         print(f"\n-- {label}: {traj.status} (wall time {wall:.2f} s)")
-        seg = traj.segments()
-        for i, part in enumerate(seg):
+        for i, part in enumerate(traj.segments()):
             ts = part.settling_time(reference="peak")
-            err = part.final_error()
             print(
                 f"   segment {i + 1} (q_a* = {part.q_star[-1, robot.s]:+.2f} m, t in "
                 f"[{part.t[0]:.0f}, {part.t[-1]:.0f}] s): settling time (2 % of peak error) "
-                f"{ts:.3f} s; final error "
-                + ", ".join(
-                    f"{c} {e:+.2e}" for c, e in zip(traj.coordinate_names, err, strict=True)
-                )
+                f"{ts:.3f} s; final error {_errors(traj, part.final_error())}"
             )
         print(f"   {traj.convergence().reason}")
         if not traj.success:
             print(f"   {traj.message}")
         if not traj.converged:
             status = EXIT_NOT_CONVERGED
-        files = _write_outputs(traj, out, stem, not args.quiet)
-        for f in files:
+        for f in _write_outputs(traj, out, stem, not args.quiet):
             print(f"   wrote {f}")
     return status
 
