@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -386,20 +386,11 @@ def search(
     sub = hess[:, free][:, :, free] if free.size else np.zeros((1, 0, 0))
     h = HESSIAN_ZERO_RTOL * max(float(np.abs(sub).max(initial=0.0)), SCALE_FLOOR)
     reference = np.clip(np.zeros(s), lo_l[:s], hi_l[:s])
-    evaluations = len(points)
+    # what every outcome shares: no root yet, and the evaluations of the starts
+    base = Search((), (), q_a, (lo, hi), len(points), method, seed, tol_abs, h, len(points), 0)
     if free.size == 0:
-        return Search(
-            (_stationary(robot, reference, q_a, free, h),),
-            tuple(range(s)),
-            q_a,
-            (lo, hi),
-            len(points),
-            method,
-            seed,
-            tol_abs,
-            h,
-            evaluations,
-            0,
+        return replace(
+            base, roots=(_stationary(robot, reference, q_a, free, h),), flat=tuple(range(s))
         )
     problem = _Problem(robot, np.concatenate([reference, q_a]), free)
     found: list[tuple[FloatArray, float]] = []
@@ -422,7 +413,6 @@ def search(
                 break
         else:
             found.append((q_u_in, res))
-    evaluations += problem.evaluations
     energies = [robot.potential_energy(np.concatenate([q, q_a])) for q, _ in found]
     vscale = max([abs(e) for e in energies] + [SCALE_FLOOR])
     order = sorted(
@@ -430,18 +420,12 @@ def search(
         key=lambda j: (round(energies[j] / vscale, 9), tuple(found[j][0])),
     )
     roots = tuple(_stationary(robot, found[j][0], q_a, free, h) for j in order)
-    return Search(
-        roots,
-        tuple(int(i) for i in np.flatnonzero(flat_mask)),
-        q_a,
-        (lo, hi),
-        len(points),
-        method,
-        seed,
-        tol_abs,
-        h,
-        evaluations,
-        failed,
+    return replace(
+        base,
+        roots=roots,
+        flat=tuple(int(i) for i in np.flatnonzero(flat_mask)),
+        evaluations=base.evaluations + problem.evaluations,
+        failed=failed,
     )
 
 

@@ -549,12 +549,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     q_star, guess = _q_star(args.q_star, robot, args.near)
     q0_given = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
     v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
-    derivative = "filtered" if args.filtered else "exact"
-    kw: dict[str, Any] = {}
-    if args.filtered:
-        kw["derivative_filter"] = tuple(args.filtered)
-    if args.equilibrium_tol is not None:
-        kw["equilibrium_tol"] = args.equilibrium_tol
+    kw: dict[str, Any] = {"derivative_filter": tuple(args.filtered)} if args.filtered else {}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", GainWarning)
         ctrl = PIDPBC(
@@ -562,7 +557,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             gains,
             q_star,
             cancel_potential=not args.no_cancel,
-            derivative=derivative,
+            derivative="filtered" if args.filtered else "exact",
+            equilibrium_tol=args.equilibrium_tol,  # None: the controller's default
             assumption_tol=args.tol,
             q_star_guess=guess,
             **kw,

@@ -585,10 +585,9 @@ class Robot:
             order = joint_ids(model)
             actuated = sorted(actuated, key=lambda j: order.get(j, len(order)))
         notes = list(info.notes) + [f"Pinocchio: {m}" for m in messages]
+        dirs = [str(p) for p in package_dirs]
         if path is not None:
-            dirs = [str(p) for p in package_dirs] + [str(Path(path).resolve().parent)]
-        else:
-            dirs = [str(p) for p in package_dirs]
+            dirs.append(str(Path(path).resolve().parent))
         return cls(
             model,
             actuated,
@@ -715,7 +714,7 @@ class Robot:
                 name,
                 joint="root_joint",
             )
-        robot = cls.from_urdf(
+        return cls.from_urdf(
             path,
             actuated,
             gravity=gravity,
@@ -724,7 +723,6 @@ class Robot:
             name=name,
             inertia_check=inertia_check,
         )
-        return robot
 
     # ------------------------------------------------------------------ coordinates
     def check_vector(self, x: object, name: str = "q", size: int | None = None) -> FloatArray:
@@ -1076,19 +1074,17 @@ class Robot:
         the URDF's origins put the bodies) plays no role in the dynamics or the controller.
         """
         q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
-        zero = np.zeros(self.n)
-        return self.potential_energy(
-            np.concatenate([q_u, np.zeros(self.m)])
-        ) - self.potential_energy(zero)
+        return self._potential_from_origin(np.concatenate([q_u, np.zeros(self.m)]))
 
     def actuated_potential(self, q_a: ArrayLike) -> float:
         """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J], so that V_a(0) = 0 (see
         :meth:`unactuated_potential`)."""
         q_a = self.check_vector(np.atleast_1d(q_a), "q_a", self.m)
-        zero = np.zeros(self.n)
-        return self.potential_energy(
-            np.concatenate([np.zeros(self.s), q_a])
-        ) - self.potential_energy(zero)
+        return self._potential_from_origin(np.concatenate([np.zeros(self.s), q_a]))
+
+    def _potential_from_origin(self, q: FloatArray) -> float:
+        """V(q) - V(0) [J]."""
+        return self.potential_energy(q) - self.potential_energy(np.zeros(self.n))
 
     def storage_functions(self, q: ArrayLike, v: ArrayLike) -> tuple[float, float]:
         """Storage functions (H_u, H_a) of Prop. 1, eq. (6) [newstofun1]/2 [J].

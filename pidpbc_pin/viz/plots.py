@@ -1044,6 +1044,27 @@ def _region_slice(
     return spans, inside
 
 
+def _scatter_outcomes(
+    ax: Axes,
+    grid: IntArray,
+    x: FloatArray,
+    y: FloatArray,
+    prefix: str | None = None,
+    legend: bool = True,
+) -> None:
+    """A marker per initial state of a map at (x, y), styled by its outcome
+    (:data:`_BASIN_STYLE`). In the legend (when ``legend``) as the outcome's name, or as
+    ``"prefix: outcome (count)"``."""
+    for k, name in enumerate(BASIN_OUTCOMES):
+        sel = grid == k
+        if np.any(sel):
+            marker, colour = _BASIN_STYLE[name]
+            label = name if prefix is None else f"{prefix}: {name} ({int(sel.sum())})"
+            ax.scatter(
+                x[sel], y[sel], marker=marker, c=colour, s=22, label=label if legend else None
+            )
+
+
 def _draw_basin_2d(
     ax: Axes,
     basin: BasinMap,
@@ -1055,18 +1076,7 @@ def _draw_basin_2d(
     X, Y = basin.values
     grid = basin.grid()
     xx, yy = np.meshgrid(X, Y, indexing="ij")
-    for k, name in enumerate(BASIN_OUTCOMES):
-        sel = grid == k
-        if np.any(sel):
-            marker, colour = _BASIN_STYLE[name]
-            ax.scatter(
-                xx[sel],
-                yy[sel],
-                marker=marker,
-                c=colour,
-                s=22,
-                label=f"{labels[0]}: {name} ({int(sel.sum())})",
-            )
+    _scatter_outcomes(ax, grid, xx, yy, prefix=labels[0])
     for j, other in enumerate(others):
         colour = _OTHER_COLOURS[j % len(_OTHER_COLOURS)]
         ox, oy = np.meshgrid(*other.values, indexing="ij")
@@ -1102,20 +1112,9 @@ def _draw_basin_1d(
 ) -> None:
     maps = [basin, *others]
     for row, bm in enumerate(maps):
-        x = bm.values[0]
         grid = bm.grid()
-        for k, name in enumerate(BASIN_OUTCOMES):
-            sel = grid == k
-            if np.any(sel):
-                marker, colour = _BASIN_STYLE[name]
-                ax.scatter(
-                    x[sel],
-                    np.full(int(sel.sum()), row),
-                    marker=marker,
-                    c=colour,
-                    s=22,
-                    label=name if row == 0 else None,
-                )
+        rows = np.full(grid.shape, row)
+        _scatter_outcomes(ax, grid, bm.values[0], rows, legend=row == 0)
     if region is not None:
         spans, inside = _region_slice(region, basin, resolution)
         x = spans[0]
