@@ -778,14 +778,11 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         types[jname], parents[jname], children[jname] = jtype, plink, clink
         origins[jname] = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
     moved = {c for j, c in children.items() if types[j] != "fixed"}
-    inertials: dict[str, Inertial | None] = {}
-    for lname, link in links.items():
-        inertials[lname] = check_inertial(link, source, lname not in moved, notes, inertia_check)
-    trans: list[str] = []
-    for tr in root.findall("transmission"):
-        for j in tr.findall("joint"):
-            if j.get("name"):
-                trans.append(j.get("name"))  # type: ignore[arg-type]
+    inertials = {
+        lname: check_inertial(link, source, lname not in moved, notes, inertia_check)
+        for lname, link in links.items()
+    }
+    trans = [j.get("name", "") for j in root.findall("transmission/joint") if j.get("name")]
     return UrdfInfo(
         root.get("name", "robot"),
         types,
