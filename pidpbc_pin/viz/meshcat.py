@@ -332,14 +332,8 @@ def external_urls(html: str) -> list[str]:
     """
     if not isinstance(html, str):
         raise ConfigurationError(f"html must be a str, got {type(html).__name__} {html!r:.60}")
-    found: list[tuple[int, str]] = []
-    for pattern in _URL_PATTERNS:
-        for match in pattern.finditer(html):
-            found.append((match.start(1), match.group(1)))
-    seen: dict[str, None] = {}
-    for _, url in sorted(found):
-        seen.setdefault(url, None)
-    return list(seen)
+    found = [(m.start(1), m.group(1)) for pattern in _URL_PATTERNS for m in pattern.finditer(html)]
+    return list(dict.fromkeys(url for _, url in sorted(found)))  # in order, duplicates removed
 
 
 # --------------------------------------------------------------------------- camera
