@@ -341,16 +341,10 @@ def _sample(
         Ha0[b] = robot.potential_hessian(q0a)
         gu0[b] = robot.potential_gradient(qu0)
     # NaN and inf in the derivatives propagate to the squared norms.
-    finite = (
-        np.isfinite(M).all(axis=(1, 2))
-        & np.isfinite(sq_M).all(axis=1)
-        & np.isfinite(sq_maa).all(axis=1)
-        & np.isfinite(H).all(axis=(1, 2))
-        & np.isfinite(Ha0).all(axis=(1, 2))
-        & np.isfinite(gu0).all(axis=1)
-    )
-    if D_au is not None and D_aau is not None:  # s > 1
-        finite &= np.isfinite(D_au).all(axis=(1, 2, 3)) & np.isfinite(D_aau).all(axis=(1, 2, 3))
+    finite = np.ones(B, dtype=bool)
+    for arr in (M, sq_M, sq_maa, H, Ha0, gu0, D_au, D_aau):
+        if arr is not None:  # D_au and D_aau only for s > 1
+            finite &= np.isfinite(arr.reshape(B, -1)).all(axis=1)
     if not np.all(finite):
         bad = int(np.flatnonzero(~finite)[0])
         raise URDFError(
