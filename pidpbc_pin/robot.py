@@ -417,11 +417,10 @@ class Robot:
         # idx[i] = Pinocchio velocity index of our coordinate i.
         self._joint_id = joint_ids(model)
         kind_of = dict(zip(self.joint_names, kinds, strict=True))
-        self._idx = np.array([model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names])
-        self._idx.setflags(write=False)
+        idx = [model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names]
+        self._idx = _read_only(np.array(idx))
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
-        self._inv_idx = np.argsort(self._idx)
-        self._inv_idx.setflags(write=False)
+        self._inv_idx = _read_only(np.argsort(self._idx))
         # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
         pa = self._idx[self.s :][:, None]
         pu = self._idx[: self.s][None, :]
@@ -429,13 +428,11 @@ class Robot:
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
         self._plain_config = model.nq == model.nv  # no continuous joint
         self._neutral = pin.neutral(model)
-        self._zero_force = np.zeros(self.n)
-        self._zero_force.setflags(write=False)
+        self._zero_force = _read_only(np.zeros(self.n))
 
         if gravity is not None:
             model.gravity = pin.Motion(np.concatenate([_check_gravity(gravity), np.zeros(3)]))
-        self.gravity = np.array(model.gravity.linear, dtype=float)
-        self.gravity.setflags(write=False)
+        self.gravity = _read_only(np.array(model.gravity.linear, dtype=float))
         self._set_springs(springs)
 
         self.data = model.createData()
@@ -487,9 +484,7 @@ class Robot:
         #: construction (the dynamics use the stiffness and rest arrays built from it; build
         #: another robot for other springs).
         self.springs: Mapping[str, Spring] = types.MappingProxyType(given)
-        k.setflags(write=False)
-        rest.setflags(write=False)
-        self._k, self._rest = k, rest
+        self._k, self._rest = _read_only(k), _read_only(rest)
         self._has_springs = bool(np.any(k != 0.0))
 
     # ------------------------------------------------------------------ constructors
@@ -1408,7 +1403,13 @@ def _read_only_arrays(state: Mapping[str, object]) -> tuple[str, ...]:
 
 def _freeze(state: Mapping[str, Any], names: Iterable[str]) -> None:
     for k in names:
-        state[k].setflags(write=False)
+        _read_only(state[k])
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """``array`` itself, made read-only."""
+    array.setflags(write=False)
+    return array
 
 
 # ---------------------------------------------------------------------------- python-control

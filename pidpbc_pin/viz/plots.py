@@ -860,7 +860,7 @@ def plot_trajectory(
     _check_angles(angles)
     items, layout = _items([traj], None, robot)
     has_lyap = validation.flag("lyapunov", lyapunov) and bool(_lyapunov_series(traj))
-    counts = [layout.n, layout.n, _input_panels(items, layout)] + [1] * has_lyap
+    counts = [layout.n, layout.n, _input_panels(items, layout)] + ([1] if has_lyap else [])
     size = (4.2 * len(counts), 1.0 + 1.7 * max(layout.n, layout.m + 1))
     fig, groups = _columns(axes, counts, "plot_trajectory", size)
     own = axes is None
