@@ -437,16 +437,8 @@ def _open_limits(root: ET.Element, notes: list[str]) -> bool:
         limit = joint.find("limit")
         if limit is None:
             if joint.get("type") in _LIMITED_TYPES:
-                ET.SubElement(
-                    joint,
-                    "limit",
-                    {
-                        "lower": "-" + NO_LIMIT_TEXT,
-                        "upper": NO_LIMIT_TEXT,
-                        "effort": NO_LIMIT_TEXT,
-                        "velocity": NO_LIMIT_TEXT,
-                    },
-                )
+                unlimited = dict.fromkeys(("upper", "effort", "velocity"), NO_LIMIT_TEXT)
+                ET.SubElement(joint, "limit", {"lower": "-" + NO_LIMIT_TEXT, **unlimited})
                 unbounded.append(f"{jname!r} ({joint.get('type')})")
             continue
         for key in ("effort", "velocity"):
@@ -1008,17 +1000,14 @@ def primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Ele
     else:
         kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
         com, Rin = inl.com, inl.rotation
-    rpy = _matrix_rpy(Rin @ R)
-    origin = ET.Element(
-        "origin",
-        {
-            "xyz": " ".join(repr(float(x)) for x in com),
-            "rpy": " ".join(repr(float(x)) for x in rpy),
-        },
-    )
+
+    def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly
+        return " ".join(repr(float(x)) for x in values)
+
+    origin = ET.Element("origin", {"xyz": text(com), "rpy": text(_matrix_rpy(Rin @ R))})
     geometry = ET.Element("geometry")
     if kind == "box":
-        ET.SubElement(geometry, "box", {"size": " ".join(repr(float(x)) for x in sizes)})
+        ET.SubElement(geometry, "box", {"size": text(sizes)})
     else:
         ET.SubElement(geometry, "sphere", {"radius": repr(float(sizes[0]))})
     return origin, geometry
