@@ -717,92 +717,71 @@ def _tolerance(text: str) -> float:
     return value
 
 
-#: The arguments that several sub-commands share: their names (the first is the key) and
-#: ``add_argument``'s keywords; a sub-command may override a keyword (a help text).
-_SHARED: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
-    "urdf": (("urdf",), {"help": "URDF file, or the name of a bundled model"}),
-    "--actuated": (("--actuated",), {"nargs": "+", "metavar": "J", "help": ACTUATED_HELP}),
-    "--q-star": (
-        ("--q-star",),
-        {
-            "nargs": "+",
-            "required": True,
-            "metavar": "Q",
-            "help": "equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
-            "equilibrium nearest to q = 0 (or to --near)",
-        },
-    ),
-    "--near": (
-        ("--near",),
-        {
-            "nargs": "+",
-            "type": float,
-            "metavar": "Q",
-            "help": "with --q-star nearest: the guess, n numbers or the unactuated ones "
-            "(e.g. --near 3.14 0 for a pendulum's upright state)",
-        },
-    ),
-    "--samples": (
-        ("--samples",),
-        {
-            "type": int,
-            "default": DEFAULT_SAMPLES,
-            "help": f"sampled configurations ({DEFAULT_SAMPLES})",
-        },
-    ),
-    "--seed": (
-        ("--seed",),
-        {"type": int, "default": DEFAULT_SEED, "help": f"seed of the samples ({DEFAULT_SEED})"},
-    ),
-    "--tol": (("--tol",), {"type": _tolerance, "metavar": "RTOL"}),
-    "--equilibrium-tol": (
-        ("--equilibrium-tol",),
-        {
-            "type": _tolerance,
-            "metavar": "RTOL",
-            "help": "relative tolerance on grad V_u(q_u*) = 0 (default "
-            f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
-        },
-    ),
-    "--no-cancel": (
-        ("--no-cancel",),
-        {"action": "store_true", "help": "do not cancel V_a (Prop. 4; needs A8)"},
-    ),
-    "--inertia-check": (
-        ("--inertia-check",),
-        {
-            "choices": INERTIA_CHECKS,
-            "default": INERTIA_CHECKS[0],
-            "help": "a moving link's non-physical inertia (triangle inequality, indefinite): "
-            "error, or load it with a warning (planar models with unused axes) or a note",
-        },
-    ),
+#: The arguments that several sub-commands share, by their first name: ``add_argument``'s
+#: keywords (a sub-command may override one, a help text).
+_SHARED: dict[str, dict[str, Any]] = {
+    "urdf": {"help": "URDF file, or the name of a bundled model"},
+    "--actuated": {"nargs": "+", "metavar": "J", "help": ACTUATED_HELP},
+    "--q-star": {
+        "nargs": "+",
+        "required": True,
+        "metavar": "Q",
+        "help": "equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
+        "equilibrium nearest to q = 0 (or to --near)",
+    },
+    "--near": {
+        "nargs": "+",
+        "type": float,
+        "metavar": "Q",
+        "help": "with --q-star nearest: the guess, n numbers or the unactuated ones "
+        "(e.g. --near 3.14 0 for a pendulum's upright state)",
+    },
+    "--samples": {
+        "type": int,
+        "default": DEFAULT_SAMPLES,
+        "help": f"sampled configurations ({DEFAULT_SAMPLES})",
+    },
+    "--seed": {
+        "type": int,
+        "default": DEFAULT_SEED,
+        "help": f"seed of the samples ({DEFAULT_SEED})",
+    },
+    "--tol": {"type": _tolerance, "metavar": "RTOL"},
+    "--equilibrium-tol": {
+        "type": _tolerance,
+        "metavar": "RTOL",
+        "help": "relative tolerance on grad V_u(q_u*) = 0 (default "
+        f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
+    },
+    "--no-cancel": {"action": "store_true", "help": "do not cancel V_a (Prop. 4; needs A8)"},
+    "--inertia-check": {
+        "choices": INERTIA_CHECKS,
+        "default": INERTIA_CHECKS[0],
+        "help": "a moving link's non-physical inertia (triangle inequality, indefinite): "
+        "error, or load it with a warning (planar models with unused axes) or a note",
+    },
     # -v/-q: the level of the library's log records on stderr (``logging``), and the
     # progress bars (shown on a terminal unless -q)
-    "-v": (
-        ("-v", "--verbose"),
-        {
-            "action": "count",
-            "default": 0,
-            "help": "more log records on stderr: -v the steps of the long calls (INFO), "
-            "-vv all (DEBUG)",
-        },
-    ),
-    "-q": (
-        ("-q", "--quiet"),
-        {
-            "action": "count",
-            "default": 0,
-            "help": "no progress bar; -qq also no warnings (errors only)",
-        },
-    ),
+    "-v": {
+        "action": "count",
+        "default": 0,
+        "help": "more log records on stderr: -v the steps of the long calls (INFO), "
+        "-vv all (DEBUG)",
+    },
+    "-q": {
+        "action": "count",
+        "default": 0,
+        "help": "no progress bar; -qq also no warnings (errors only)",
+    },
 }
+#: The long names of the short options of :data:`_SHARED`.
+_LONG_NAMES = {"-v": "--verbose", "-q": "--quiet"}
 
 
 def _shared(parser: argparse.ArgumentParser, key: str, **overrides: Any) -> None:
     """Add the shared argument ``key`` of :data:`_SHARED` to ``parser``."""
-    names, keywords = _SHARED[key]
-    parser.add_argument(*names, **{**keywords, **overrides})
+    names = (key, _LONG_NAMES[key]) if key in _LONG_NAMES else (key,)
+    parser.add_argument(*names, **{**_SHARED[key], **overrides})
 
 
 def build_parser() -> argparse.ArgumentParser:
