@@ -370,6 +370,17 @@ class UnstabilisableError(GainError):
         super().__init__(reason)
 
 
+def _install_hint(
+    feature: str, what: str, extra: str, package: str, cause: BaseException | None
+) -> str:
+    """``"<feature> needs <what>: pip install ..."``, and why the import failed if known."""
+    failed = "" if cause is None else f" (import failed: {cause})"
+    return (
+        f"{feature} needs {what}: pip install 'pidpbc_pin[{extra}]' (or pip install {package})"
+        + failed
+    )
+
+
 class ControlUnavailable(PidPbcError, ImportError):
     """python-control cannot be imported (needed by ``Linearization.to_statespace`` and the
     ``to_iosystem`` bridges of :mod:`pidpbc_pin.analysis.iosys`).
@@ -382,13 +393,8 @@ class ControlUnavailable(PidPbcError, ImportError):
         self, cause: BaseException | None = None, feature: str = "to_statespace()"
     ) -> None:
         self.feature = feature
-        msg = (
-            f"{feature} needs python-control: pip install 'pidpbc_pin[control]' "
-            "(or pip install control)"
-        )
-        if cause is not None:
-            msg += f" (import failed: {cause})"
-        super().__init__(msg, name="control")
+        hint = _install_hint(feature, "python-control", "control", "control", cause)
+        super().__init__(hint, name="control")
 
 
 class ExtraUnavailable(PidPbcError, ImportError):
@@ -406,13 +412,7 @@ class ExtraUnavailable(PidPbcError, ImportError):
         self, package: str, extra: str, feature: str, cause: BaseException | None = None
     ) -> None:
         self.package, self.extra, self.feature = package, extra, feature
-        msg = (
-            f"{feature} needs {package}: pip install 'pidpbc_pin[{extra}]' "
-            f"(or pip install {package})"
-        )
-        if cause is not None:
-            msg += f" (import failed: {cause})"
-        super().__init__(msg, name=package)
+        super().__init__(_install_hint(feature, package, extra, package, cause), name=package)
 
 
 # ---------------------------------------------------------------------------- viz, MuJoCo, CLI
