@@ -747,12 +747,9 @@ class ModelSpec:
                 ) from exc
             if not math.isfinite(x):
                 raise ModelParameterError(self.name, key, f"must be finite, got {x!r}", valid)
-            if key in _ANY_FINITE:
-                pass
-            elif key in _NONNEGATIVE:
-                if x < 0.0:
-                    raise ModelParameterError(self.name, key, f"must be >= 0, got {x!r}", valid)
-            elif x <= 0.0:
+            if key in _NONNEGATIVE and x < 0.0:
+                raise ModelParameterError(self.name, key, f"must be >= 0, got {x!r}", valid)
+            if key not in _NONNEGATIVE | _ANY_FINITE and x <= 0.0:
                 raise ModelParameterError(self.name, key, f"must be > 0, got {x!r}", valid)
             values[key] = x
         return self.params_type(**values)
