@@ -177,12 +177,8 @@ def decode_xml_bytes(data: bytes, source: str) -> str:
                     "mark), not a URDF text file",
                     source,
                 )
-    try:
-        codecs.lookup(encoding)
-    except LookupError as exc:
-        raise URDFError(
-            f"the XML declaration names the unknown encoding {encoding!r}", source
-        ) from exc
+    if not _known(encoding):
+        raise URDFError(f"the XML declaration names the unknown encoding {encoding!r}", source)
     try:
         text = data.decode(encoding)
     except UnicodeDecodeError as exc:
