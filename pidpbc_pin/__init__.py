@@ -30,6 +30,7 @@ from .errors import (  # every exception and warning class (errors.__all__)
     FrameBudgetWarning,
     GainError,
     GainWarning,
+    IdaPbcError,
     InertiaWarning,
     JointLimitWarning,
     MeshcatUnavailable,
@@ -106,6 +107,9 @@ _LAZY = {
     "BatchResult": "batch",
     "RunSummary": "batch",
     "simulate_many": "batch",
+    "IDAPBC": "ida",
+    "IdaReport": "ida",
+    "check_idapbc": "ida",
 }
 
 # The lazy names as type checkers see them (run time: ``__getattr__`` below).
@@ -135,6 +139,7 @@ if TYPE_CHECKING:
     from .batch import BatchResult, RunSummary, simulate_many
     from .controller import PIDPBC, GainReport, Gains
     from .discrete import DiscretePIDPBC
+    from .ida import IDAPBC, IdaReport, check_idapbc
     from .models import bundled_models, load_model
     from .reports import Result
     from .scenarios import SEC_6_2, Scenario
@@ -164,6 +169,9 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "GainReport",
     "GainWarning",
     "Gains",
+    "IDAPBC",
+    "IdaPbcError",
+    "IdaReport",
     "InertiaWarning",
     "JointLimitWarning",
     "LQR",
@@ -200,6 +208,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "basin_map",
     "bundled_models",
     "check_assumptions",
+    "check_idapbc",
     "compare",
     "equilibria",
     "find_actuations",

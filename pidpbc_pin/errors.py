@@ -36,6 +36,7 @@ __all__ = [
     "FrameBudgetWarning",
     "GainError",
     "GainWarning",
+    "IdaPbcError",
     "InertiaWarning",
     "JointLimitWarning",
     "MeshNotFoundWarning",
@@ -508,3 +509,22 @@ class MeshWarning(PidPbcWarning):
 
 class UsageError(PidPbcError, ValueError):
     """Bad command-line arguments of the ``pidpbc`` command (exit status 2)."""
+
+
+class IdaPbcError(PidPbcError, ValueError):
+    """An IDA-PBC design (:class:`~pidpbc_pin.IDAPBC`) that does not exist or is not defined
+    here: the robot outside the setting of :func:`~pidpbc_pin.check_idapbc` (underactuation
+    degree one, M on one coordinate), a condition of the design failing (M_d not positive
+    definite, V_d without a strict minimum at q*, the matching ODEs singular), or a state
+    outside the interval of q_r on which the matching ODEs were solved.
+
+    Attributes:
+        condition: the name of the failing condition (as in the report of
+            :func:`~pidpbc_pin.check_idapbc`, e.g. ``"degree one"``, ``"domain"``).
+        reason: what fails, by how much and where.
+    """
+
+    def __init__(self, condition: str, reason: str) -> None:
+        self.condition = condition
+        self.reason = reason
+        super().__init__(f"IDA-PBC condition {condition!r} fails: {reason}")

@@ -1,0 +1,398 @@
+"""``IDAPBC``: total energy shaping for underactuation degree one, from any URDF.
+
+The law (Ortega, Spong, Gomez-Estern, Blankenstein 2002, eq. (13); Acosta et al. 2005,
+eq. (5)), with :math:`G = [0;\\ I_m]` (so :math:`(G^\\top G)^{-1}G^\\top` keeps the actuated
+rows), :math:`p = M(q)\\dot q` and :math:`\\tilde p = M_d^{-1}(q) p`:
+
+.. math::
+
+    u = \\underbrace{G^\\top\\big(\\nabla_q H - M_d M^{-1}\\nabla_q H_d + J_2 \\tilde p\\big)}_{
+        u_{es}}\\; - \\; K_v G^\\top \\tilde p,
+
+    \\nabla_q H = -\\tfrac12 \\big(\\dot q^\\top \\tfrac{\\partial M}{\\partial q_k}\\dot q\\big)_k
+        + \\nabla V,\\qquad
+    \\nabla_q H_d = -\\tfrac12\\, m_{d,11}'(q_r)\\, \\tilde p_1^2\\, e_r + \\nabla V_d,
+
+with M_d(q_r), V_d and J_2 of :mod:`pidpbc_pin.ida.matching` (the kinetic ODE solved along
+q_r, V_d = V_p(q_r) + 1/2 z^T P z). The first row of the bracket, which G^T drops, is the
+left side of the matching equations (KE) + (PE) and vanishes; so the closed loop is the
+port-Hamiltonian target of the matching module and, along it,
+
+.. math::
+
+    \\dot H_d = -\\tilde p^\\top G K_v G^\\top \\tilde p \\le 0,\\qquad
+    H_d = \\tfrac12 p^\\top M_d^{-1} p + V_d(q),
+
+:meth:`IDAPBC.lyapunov` and :meth:`IDAPBC.dissipation_rate`. (q*, 0) is a strict minimum
+of H_d (condition ``V_d minimum``), hence stable; asymptotically stable when
+:math:`G^\\top M_d^{-1} p \\equiv 0` only at q* (LaSalle; Acosta 2005, Prop. 1, which this
+library checks on runs, not in general).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from ..errors import ConfigurationError, IdaPbcError
+from ..linearization import Linearization, linearize
+from ..robot import Robot
+from .design import Design, check_inertia, design
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+__all__ = ["IDAPBC", "DiscreteIDAPBC"]
+
+_NO_STATE = np.zeros(0)
+_NO_STATE.setflags(write=False)
+
+#: Relative step of the central differences of :meth:`IDAPBC.linearize`.
+LINEARIZE_STEP = 1e-6
+
+
+def _square(name: str, x: object, size: int, strict: bool) -> np.ndarray:
+    """A scalar, (size,) diagonal or (size, size) symmetric (semi-)definite matrix."""
+    try:
+        A = np.array(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{name} must be a number or a matrix, got {x!r:.60}") from exc
+    if A.ndim == 0:
+        A = A * np.eye(size)
+    elif A.shape == (size,):
+        A = np.diag(A)
+    if A.shape != (size, size) or not np.all(np.isfinite(A)):
+        raise ConfigurationError(
+            f"{name} must be a scalar, ({size},) or ({size}, {size}), finite; got shape {A.shape}"
+        )
+    if not np.allclose(A, A.T):
+        raise ConfigurationError(f"{name} must be symmetric")
+    lam = float(np.linalg.eigvalsh(A)[0]) if size else 1.0
+    if lam <= 0 if strict else lam < 0:
+        raise ConfigurationError(
+            f"{name} must be positive {'definite' if strict else 'semi-definite'}; its smallest "
+            f"eigenvalue is {lam:.3g}"
+        )
+    return A
+
+
+class IDAPBC:
+    """IDA-PBC of a robot with one unactuated coordinate and M depending on one coordinate.
+
+    Args:
+        robot: the :class:`~pidpbc_pin.Robot` (nominal model), s = 1.
+        q_star: the equilibrium (n,), paper order (:math:`\\partial V/\\partial q_u(q^\\star) = 0`).
+        inertia: :math:`M_d(q_r^\\star)` (n, n) symmetric positive definite [kg], [kg m],
+            [kg m^2]; its entries but (1,1) stay constant, m_d11 follows the kinetic ODE.
+            Default: :func:`~pidpbc_pin.ida.matching.default_inertia` (first column
+            :math:`M(q^\\star) w^\\star` with :math:`|w_r^\\star| = 1`, the sign that gives V_d
+            a minimum).
+        potential_gain: P of :math:`\\Phi(z) = \\tfrac12 z^\\top P z`, scalar, (n-1,) or
+            (n-1, n-1), positive definite [J/m^2] or [J/rad^2]. Default:
+            :math:`V_p''(q_r^\\star)\\, I` (the curvature of V_d along q_r at q*).
+        damping: :math:`K_v`, scalar, (m,) or (m, m), positive definite, [N s/m] or
+            [N m s/rad] per unit of :math:`\\tilde p = M_d^{-1}p` [m/s] or [rad/s]. Default:
+            the smallest eigenvalue of :math:`M_d^\\star` times
+            :math:`\\sqrt{V_p''(q_r^\\star)/m_{11}(q^\\star)}` [1/s], a rate on the scale of
+            the open loop's own (an untuned choice; tune it with :meth:`poles`).
+        domain: the interval (lower, upper) of q_r [rad] or [m] on which the matching ODEs
+            are solved and every condition must hold; default: the largest interval about
+            q_r* inside the robot's default range where they hold
+            (:func:`~pidpbc_pin.check_idapbc` reports it).
+        samples, seed: the seeded samples of the structural checks.
+
+    Attributes:
+        robot, q_star, r (index of q_r), inertia (M_d*), P, K_v, interval (the q_r interval
+        solved), table (:class:`~pidpbc_pin.ida.matching.MatchingTable`), design.
+
+    Raises:
+        IdaPbcError: the first condition of :func:`~pidpbc_pin.check_idapbc` that fails
+            (``.condition`` names it), and, at run time, a q_r outside ``interval``
+            (condition ``"domain"``; the engine stops the run there).
+        ConfigurationError: bad shapes or parameters.
+
+    The engine's controller protocol: ``state_size`` 0, ``control`` (tau, empty),
+    ``with_setpoint``, ``diagnostics`` (H_d recorded in the trajectory) and
+    ``dissipation_rate`` (``simulate(..., record_dissipation=True)`` integrates
+    :math:`\\tilde p_a^\\top K_v \\tilde p_a`, so that :math:`H_d(t) + w(t) = H_d(0)`).
+
+    >>> import numpy as np, pidpbc_pin as pp
+    >>> ida = pp.IDAPBC(pp.load_model("cart_pole"), np.zeros(2))
+    >>> bool(np.all(ida.poles().real < 0))
+    True
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        q_star: ArrayLike,
+        inertia: ArrayLike | None = None,
+        potential_gain: ArrayLike | None = None,
+        damping: ArrayLike | None = None,
+        domain: tuple[float, float] | None = None,
+        samples: int = 64,
+        seed: int = 0,
+    ) -> None:
+        q_star = np.array(robot.check_vector(q_star), dtype=float)
+        q_star.setflags(write=False)
+        n, m = robot.n, robot.m
+        Md = None if inertia is None else check_inertia(inertia, n)
+        if domain is not None:
+            try:
+                lo, hi = (float(x) for x in domain)
+            except (TypeError, ValueError) as exc:
+                raise ConfigurationError(
+                    f"domain must be an interval (lower, upper) of q_r, got {domain!r:.60}"
+                ) from exc
+            if not lo < hi:
+                raise ConfigurationError(f"domain must have lower < upper, got {domain!r}")
+            domain = (lo, hi)
+        d: Design = design(robot, q_star, Md, domain, samples, seed)
+        bad = d.first_failure()
+        if bad is not None:
+            raise IdaPbcError(bad.name, bad.message)
+        assert d.table is not None and d.Md_star is not None and d.interval is not None
+        self.robot = robot
+        self.q_star = q_star
+        self.design = d
+        self.r = r = d.r
+        self.inertia = d.Md_star
+        self.table = d.table
+        self.interval = d.interval
+        self._others = np.array([k for k in range(n) if k != r], dtype=int)
+        w0 = np.linalg.solve(robot.mass_matrix(q_star), self.inertia[:, 0])
+        vpp = float(robot.potential_hessian(q_star)[0, r]) / w0[r]
+        self.P = _square("potential_gain", vpp if potential_gain is None else potential_gain,
+                         n - 1, strict=True)
+        if damping is None:
+            rate = np.sqrt(abs(vpp) / robot.mass_matrix(q_star)[0, 0])
+            damping = float(np.linalg.eigvalsh(self.inertia)[0]) * rate
+        self.K_v = _square("damping", damping, m, strict=True)
+        self._params = (inertia, potential_gain, damping, domain, samples, seed)
+        for a in (self.inertia, self.P, self.K_v):
+            a.setflags(write=False)
+
+    def __repr__(self) -> str:
+        return (
+            f"IDAPBC({self.robot.name!r}, q_star={np.array2string(self.q_star, precision=4)}, "
+            f"q_r={self.robot.coordinate_names[self.r]!r} in [{self.interval[0]:.4g}, "
+            f"{self.interval[1]:.4g}])"
+        )
+
+    # ------------------------------------------------------------------ the protocol
+    @property
+    def state_size(self) -> int:
+        """0: a static state feedback."""
+        return 0
+
+    def initial_state(self, q0: ArrayLike, v0: ArrayLike) -> np.ndarray:
+        """The (empty) controller state."""
+        return np.zeros(0)
+
+    def control(
+        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(tau (m,) [N] or [N m], empty state rate): the engine's controller protocol."""
+        return self.torque(q, v), _NO_STATE
+
+    def with_setpoint(self, q_star: ArrayLike) -> IDAPBC:
+        """The same design parameters at another equilibrium (the ODEs solved anew)."""
+        return type(self)(self.robot, q_star, *self._params)
+
+    def state_jump(self, new: object, xi: ArrayLike) -> np.ndarray:
+        """No controller state to carry across a set-point change."""
+        return np.zeros(0)
+
+    # ------------------------------------------------------------------ the design
+    def _terms(self, q: np.ndarray) -> dict[str, np.ndarray | float]:
+        """M, dM/dq, grad V, M_d, m_d11', w, z, grad V_d, V_d at q (checked)."""
+        robot, r, n = self.robot, self.r, self.robot.n
+        y = self.table(float(q[r]))
+        M = robot.mass_matrix(q)
+        D = robot.mass_matrix_derivatives(q)
+        gV = robot.potential_gradient(q)
+        Md = np.array(self.inertia)
+        Md[0, 0] = y[0]
+        w = np.linalg.solve(M, Md[:, 0])
+        dmd = float(w @ D[:, :, 0] @ w) / w[r] if r == 0 else 0.0
+        o = self._others
+        z = q[o] - self.q_star[o] - y[1:n]
+        Pz = self.P @ z
+        gVd = np.zeros(n)
+        gVd[o] = Pz
+        gVd[r] = float(gV[0]) / w[r] - float((w[o] / w[r]) @ Pz)
+        Vd = float(y[n]) + 0.5 * float(z @ Pz)
+        return {"M": M, "D": D, "gV": gV, "Md": Md, "dmd": dmd, "w": w, "gVd": gVd, "Vd": Vd}
+
+    def desired_inertia(self, q: ArrayLike) -> np.ndarray:
+        """M_d(q_r) (n, n): m_d11 from the kinetic ODE, the rest of ``inertia``."""
+        q = self.robot.check_vector(q)
+        Md = np.array(self.inertia)
+        Md[0, 0] = self.table(float(q[self.r]))[0]
+        return Md
+
+    def desired_potential(self, q: ArrayLike) -> float:
+        """V_d(q) = V_p(q_r) + 1/2 z^T P z [J] (0 at q*)."""
+        return float(self._terms(self.robot.check_vector(q))["Vd"])
+
+    def desired_potential_gradient(self, q: ArrayLike) -> np.ndarray:
+        """grad V_d(q) (n,) = V_p'(q_r) e_r + J_z^T P z [N] or [N m]."""
+        return np.array(self._terms(self.robot.check_vector(q))["gVd"])
+
+    def momentum(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
+        """p = M(q) qdot (n,)."""
+        return self.robot.mass_matrix(q) @ self.robot.check_vector(v, "v")
+
+    def interconnection(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
+        """J_2(q, p) (n, n), skew: first row (J_2)_1k = p~^T alpha_k (matching module)."""
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
+        t = self._terms(q)
+        return self._j2(t, np.linalg.solve(t["Md"], t["M"] @ v))
+
+    def _j2(self, t: Mapping[str, object], pt: np.ndarray) -> np.ndarray:
+        M, D, Md = (np.asarray(t[k]) for k in ("M", "D", "Md"))
+        w = np.asarray(t["w"])
+        dmd = float(t["dmd"])  # type: ignore[arg-type]
+        r, n = self.r, self.robot.n
+        W = np.linalg.solve(M, Md)
+        S = np.zeros((n, n))
+        if r == 0:
+            S -= W.T @ D[:, :, 0] @ W
+        S[0, 0] += w[r] * dmd
+        A = -0.5 * S
+        A[0, :] = -S[0, :]
+        A[:, 0] = 0.0
+        j = pt @ A  # j[k] = p~^T alpha_k
+        J = np.zeros((n, n))
+        J[0, 1:] = j[1:]
+        J[1:, 0] = -j[1:]
+        return J
+
+    def _law(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, dict[str, object]]:
+        """The bracket of the module docstring (n,) and the terms."""
+        t = self._terms(q)
+        M, D, Md = (np.asarray(t[k]) for k in ("M", "D", "Md"))
+        p = M @ v
+        pt = np.linalg.solve(Md, p)
+        gH = -0.5 * np.einsum("i,ijk,j->k", v, D, v) + np.asarray(t["gV"])
+        gHd = np.array(t["gVd"], dtype=float)
+        gHd[self.r] -= 0.5 * float(t["dmd"]) * pt[0] ** 2  # type: ignore[arg-type]
+        bracket = gH - Md @ np.linalg.solve(M, gHd) + self._j2(t, pt) @ pt
+        return bracket, {**t, "p": p, "pt": pt}
+
+    def torque(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
+        """u = G^T (grad_q H - M_d M^-1 grad_q H_d + J_2 p~) - K_v G^T p~, (m,) [N] or [N m]."""
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
+        bracket, t = self._law(q, v)
+        s = self.robot.s
+        return bracket[s:] - self.K_v @ np.asarray(t["pt"])[s:]
+
+    def matching_residual(self, q: ArrayLike, v: ArrayLike) -> float:
+        """The first row of the bracket (the part G^T drops) [N] or [N m]: (KE) + (PE), 0 to
+        rounding where the design holds."""
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
+        return float(self._law(q, v)[0][0])
+
+    # ------------------------------------------------------------------ Lyapunov function
+    def lyapunov(self, q: ArrayLike, v: ArrayLike) -> float:
+        """H_d = 1/2 p^T M_d^-1 p + V_d(q) [J], p = M(q) qdot; 0 at (q*, 0)."""
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
+        t = self._terms(q)
+        p = np.asarray(t["M"]) @ v
+        return 0.5 * float(p @ np.linalg.solve(np.asarray(t["Md"]), p)) + float(t["Vd"])  # type: ignore[arg-type]
+
+    def dissipation_rate(
+        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike | None = None, xi_dot: object = None
+    ) -> float:
+        """p~_a^T K_v p~_a >= 0 [W]: -dH_d/dt along the closed loop on the nominal model."""
+        q = self.robot.check_vector(q)
+        v = self.robot.check_vector(v, "v")
+        t = self._terms(q)
+        pa = np.linalg.solve(np.asarray(t["Md"]), np.asarray(t["M"]) @ v)[self.robot.s :]
+        return float(pa @ self.K_v @ pa)
+
+    def lyapunov_rate(self, q: ArrayLike, v: ArrayLike) -> float:
+        """dH_d/dt = -p~_a^T K_v p~_a [W] (the design's, :meth:`dissipation_rate`)."""
+        return -self.dissipation_rate(q, v)
+
+    def diagnostics(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        tau: np.ndarray,
+        aux: np.ndarray | None,
+        period: float,
+    ) -> dict[str, np.ndarray | None]:
+        """H_d at the samples (rows), recorded as ``traj.H_d``; nothing else."""
+        Hd = np.array([self.lyapunov(qi, vi) for qi, vi in zip(q, v, strict=True)])
+        return {"H_d": Hd}
+
+    # ------------------------------------------------------------------ linearisation
+    def linearize(self) -> Linearization:
+        """The closed loop linearised at (q*, 0): :math:`A + B K`, A, B the plant's
+        (:func:`pidpbc_pin.linearization.linearize`) and K = du/dx by central differences of
+        :meth:`torque` (step :data:`LINEARIZE_STEP` relative, a documented finite
+        difference: the law holds the table's interpolant, whose derivatives are not
+        Pinocchio's)."""
+        robot, n = self.robot, self.robot.n
+        lin = linearize(robot, self.q_star)
+        x0 = np.concatenate([self.q_star, np.zeros(n)])
+        K = np.empty((robot.m, 2 * n))
+        for k in range(2 * n):
+            h = LINEARIZE_STEP * max(1.0, abs(x0[k]))
+            xp, xm = x0.copy(), x0.copy()
+            xp[k] += h
+            xm[k] -= h
+            K[:, k] = (self.torque(xp[:n], xp[n:]) - self.torque(xm[:n], xm[n:])) / (2 * h)
+        return Linearization(
+            lin.A + lin.B @ K,
+            lin.B,
+            lin.state_names,
+            lin.input_names,
+            lin.q_star,
+            lin.tau_star,
+            lin.x_star,
+            None,
+            (),
+            f"IDA-PBC closed loop on {robot.name!r}",
+        )
+
+    def poles(self) -> np.ndarray:
+        """Eigenvalues of the linearised closed loop [1/s], by decreasing real part."""
+        w = np.linalg.eigvals(self.linearize().A)
+        return w[np.lexsort((w.imag, -w.real))]
+
+    def discrete(self, dt: float) -> DiscreteIDAPBC:
+        """A stepper for a real loop with period ``dt`` [s] (:class:`DiscreteIDAPBC`)."""
+        return DiscreteIDAPBC(self, dt)
+
+
+class DiscreteIDAPBC:
+    """The static IDA-PBC law for a sampled loop: ``reset(q0)``, then ``tau = step(q, v)``
+    once a period ``dt`` [s] (held by the caller's zero-order hold). A static feedback has
+    no state to advance: each step evaluates :meth:`IDAPBC.torque` at the measurement."""
+
+    def __init__(self, ctrl: IDAPBC, dt: float) -> None:
+        dt = float(dt)
+        if not np.isfinite(dt) or dt <= 0:
+            raise ConfigurationError(f"dt must be a positive period [s], got {dt!r}")
+        self.ctrl = ctrl
+        self.dt = dt
+        self.steps = 0
+
+    def reset(self, q0: ArrayLike, v0: ArrayLike | None = None) -> None:
+        """Start a run at q0 (the law is static: only the step count is reset)."""
+        self.ctrl.robot.check_vector(q0)
+        self.steps = 0
+
+    def step(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
+        """tau (m,) at the measurement (q, v)."""
+        self.steps += 1
+        return self.ctrl.torque(q, v)
