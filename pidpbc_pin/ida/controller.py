@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike
 from ..errors import ConfigurationError, IdaPbcError
 from ..linearization import Linearization, linearize
 from ..robot import Robot
-from .design import Design, check_inertia, design
+from .design import Design, check_inertia, design, square
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -51,31 +51,6 @@ _NO_STATE.setflags(write=False)
 
 #: Relative step of the central differences of :meth:`IDAPBC.linearize`.
 LINEARIZE_STEP = 1e-6
-
-
-def _square(name: str, x: object, size: int, strict: bool) -> np.ndarray:
-    """A scalar, (size,) diagonal or (size, size) symmetric (semi-)definite matrix."""
-    try:
-        A = np.array(x, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"{name} must be a number or a matrix, got {x!r:.60}") from exc
-    if A.ndim == 0:
-        A = A * np.eye(size)
-    elif A.shape == (size,):
-        A = np.diag(A)
-    if A.shape != (size, size) or not np.all(np.isfinite(A)):
-        raise ConfigurationError(
-            f"{name} must be a scalar, ({size},) or ({size}, {size}), finite; got shape {A.shape}"
-        )
-    if not np.allclose(A, A.T):
-        raise ConfigurationError(f"{name} must be symmetric")
-    lam = float(np.linalg.eigvalsh(A)[0]) if size else 1.0
-    if lam <= 0 if strict else lam < 0:
-        raise ConfigurationError(
-            f"{name} must be positive {'definite' if strict else 'semi-definite'}; its smallest "
-            f"eigenvalue is {lam:.3g}"
-        )
-    return A
 
 
 class IDAPBC:
@@ -149,27 +124,24 @@ class IDAPBC:
             if not lo < hi:
                 raise ConfigurationError(f"domain must have lower < upper, got {domain!r}")
             domain = (lo, hi)
-        d: Design = design(robot, q_star, Md, domain, samples, seed)
+        P = None if potential_gain is None else square("potential_gain", potential_gain, n - 1, True)
+        Kv = None if damping is None else square("damping", damping, m, True)
+        d: Design = design(robot, q_star, Md, domain, samples, seed, P, Kv)
         bad = d.first_failure()
         if bad is not None:
             raise IdaPbcError(bad.name, bad.message)
         assert d.table is not None and d.Md_star is not None and d.interval is not None
+        assert d.P is not None and d.K_v is not None
         self.robot = robot
         self.q_star = q_star
         self.design = d
-        self.r = r = d.r
+        self.r = d.r
         self.inertia = d.Md_star
         self.table = d.table
         self.interval = d.interval
-        self._others = np.array([k for k in range(n) if k != r], dtype=int)
-        w0 = np.linalg.solve(robot.mass_matrix(q_star), self.inertia[:, 0])
-        vpp = float(robot.potential_hessian(q_star)[0, r]) / w0[r]
-        self.P = _square("potential_gain", vpp if potential_gain is None else potential_gain,
-                         n - 1, strict=True)
-        if damping is None:
-            rate = np.sqrt(abs(vpp) / robot.mass_matrix(q_star)[0, 0])
-            damping = float(np.linalg.eigvalsh(self.inertia)[0]) * rate
-        self.K_v = _square("damping", damping, m, strict=True)
+        self._others = np.array([k for k in range(n) if k != d.r], dtype=int)
+        self.P = np.array(d.P, dtype=float)
+        self.K_v = np.array(d.K_v, dtype=float)
         self._params = (inertia, potential_gain, damping, domain, samples, seed)
         for a in (self.inertia, self.P, self.K_v):
             a.setflags(write=False)
@@ -215,7 +187,8 @@ class IDAPBC:
         gV = robot.potential_gradient(q)
         Md = np.array(self.inertia)
         Md[0, 0] = y[0]
-        w = np.linalg.solve(M, Md[:, 0])
+        W = np.linalg.solve(M, Md)
+        w = W[:, 0]
         dmd = float(w @ D[:, :, 0] @ w) / w[r] if r == 0 else 0.0
         o = self._others
         z = q[o] - self.q_star[o] - y[1:n]
@@ -224,7 +197,7 @@ class IDAPBC:
         gVd[o] = Pz
         gVd[r] = float(gV[0]) / w[r] - float((w[o] / w[r]) @ Pz)
         Vd = float(y[n]) + 0.5 * float(z @ Pz)
-        return {"M": M, "D": D, "gV": gV, "Md": Md, "dmd": dmd, "w": w, "gVd": gVd, "Vd": Vd}
+        return {"M": M, "D": D, "gV": gV, "Md": Md, "W": W, "dmd": dmd, "w": w, "gVd": gVd, "Vd": Vd}
 
     def desired_inertia(self, q: ArrayLike) -> np.ndarray:
         """M_d(q_r) (n, n): m_d11 from the kinetic ODE, the rest of ``inertia``."""
@@ -253,11 +226,10 @@ class IDAPBC:
         return self._j2(t, np.linalg.solve(t["Md"], t["M"] @ v))
 
     def _j2(self, t: Mapping[str, object], pt: np.ndarray) -> np.ndarray:
-        M, D, Md = (np.asarray(t[k]) for k in ("M", "D", "Md"))
+        D, W = np.asarray(t["D"]), np.asarray(t["W"])
         w = np.asarray(t["w"])
         dmd = float(t["dmd"])  # type: ignore[arg-type]
         r, n = self.r, self.robot.n
-        W = np.linalg.solve(M, Md)
         S = np.zeros((n, n))
         if r == 0:
             S -= W.T @ D[:, :, 0] @ W
@@ -277,10 +249,10 @@ class IDAPBC:
         M, D, Md = (np.asarray(t[k]) for k in ("M", "D", "Md"))
         p = M @ v
         pt = np.linalg.solve(Md, p)
-        gH = -0.5 * np.einsum("i,ijk,j->k", v, D, v) + np.asarray(t["gV"])
+        gH = -0.5 * (v @ D.reshape(len(v), -1)).reshape(len(v), -1).T @ v + np.asarray(t["gV"])
         gHd = np.array(t["gVd"], dtype=float)
         gHd[self.r] -= 0.5 * float(t["dmd"]) * pt[0] ** 2  # type: ignore[arg-type]
-        bracket = gH - Md @ np.linalg.solve(M, gHd) + self._j2(t, pt) @ pt
+        bracket = gH - np.asarray(t["W"]).T @ gHd + self._j2(t, pt) @ pt
         return bracket, {**t, "p": p, "pt": pt}
 
     def torque(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
@@ -333,6 +305,36 @@ class IDAPBC:
         """H_d at the samples (rows), recorded as ``traj.H_d``; nothing else."""
         Hd = np.array([self.lyapunov(qi, vi) for qi, vi in zip(q, v, strict=True)])
         return {"H_d": Hd}
+
+    # ------------------------------------------------------------------ certificate
+    def certified_level(self) -> float:
+        """c* = min(V_p(lower), V_p(upper)) [J], the ends of the solved interval of q_r.
+
+        Since :math:`H_d \ge V_d \ge V_p(q_r)` and V_p increases away from q_r*
+        (condition ``V_d minimum``), the set :math:`\{H_d < c^\star\}` with q_r in the
+        interval keeps q_r off the interval's ends; H_d does not increase along the closed
+        loop, so the set is forward invariant and every run from it stays where the design
+        holds (M_d > 0, the matching ODEs solved). Convergence to q* inside it rests on
+        LaSalle's argument (Acosta et al. 2005, Prop. 1), which the runs check, not this."""
+        n = self.robot.n
+        t = self.table
+        return float(min(t.values[0, n], t.values[-1, n]))
+
+    def contains(self, q: ArrayLike, v: ArrayLike) -> bool:
+        """(q, qdot) in the certified set: q_r in the interval and H_d < :meth:`certified_level`."""
+        q = self.robot.check_vector(q)
+        lo, hi = self.interval
+        if not lo < q[self.r] < hi:
+            return False
+        return self.lyapunov(q, v) < self.certified_level()
+
+    def characteristic(self, q: ArrayLike) -> np.ndarray:
+        """z(q) (n - 1,): q_i - q_i* - Gamma_i(q_r), i != r, the coordinates V_d's free
+        function acts on (0 along the curve of V_d's valley through q*)."""
+        q = self.robot.check_vector(q)
+        y = self.table(float(q[self.r]))
+        o = self._others
+        return np.asarray(q[o] - self.q_star[o] - y[1 : self.robot.n])
 
     # ------------------------------------------------------------------ linearisation
     def linearize(self) -> Linearization:

@@ -33,7 +33,7 @@ from ..robot import Robot
 from . import matching
 from .matching import STRUCTURE_TOLERANCE, MatchingTable
 
-__all__ = ["MARGIN", "Condition", "Design", "design"]
+__all__ = ["MARGIN", "Condition", "Design", "check_inertia", "design", "square"]
 
 #: Relative margin of ``M_d > 0`` (lambda_min(M_d(q_r)) / lambda_min(M_d*)) and of
 #: ``V_d minimum`` (V_p'(s) / ((s - s*) V_p''(s*))): a grid point counts as valid when its
@@ -74,6 +74,8 @@ class Design:
     conditions: list[Condition] = field(default_factory=list)
     r: int = 0
     Md_star: np.ndarray | None = None
+    P: np.ndarray | None = None
+    K_v: np.ndarray | None = None
     table: MatchingTable | None = None
     interval: tuple[float, float] | None = None
     requested: tuple[float, float] | None = None
@@ -91,6 +93,31 @@ def _samples(robot: Robot, q_star: np.ndarray, samples: int, seed: int) -> np.nd
     rng = np.random.default_rng(seed)
     Q = lo + (hi - lo) * rng.random((samples, robot.n))
     return np.vstack([q_star, Q])
+
+
+def square(name: str, x: object, size: int, strict: bool) -> np.ndarray:
+    """A scalar, (size,) diagonal or (size, size) symmetric (semi-)definite matrix."""
+    try:
+        A = np.array(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{name} must be a number or a matrix, got {x!r:.60}") from exc
+    if A.ndim == 0:
+        A = A * np.eye(size)
+    elif A.shape == (size,):
+        A = np.diag(A)
+    if A.shape != (size, size) or not np.all(np.isfinite(A)):
+        raise ConfigurationError(
+            f"{name} must be a scalar, ({size},) or ({size}, {size}), finite; got shape {A.shape}"
+        )
+    if not np.allclose(A, A.T):
+        raise ConfigurationError(f"{name} must be symmetric")
+    lam = float(np.linalg.eigvalsh(A)[0]) if size else 1.0
+    if lam <= 0 if strict else lam < 0:
+        raise ConfigurationError(
+            f"{name} must be positive {'definite' if strict else 'semi-definite'}; its smallest "
+            f"eigenvalue is {lam:.3g}"
+        )
+    return A
 
 
 def check_inertia(Md: object, n: int) -> np.ndarray:
@@ -118,6 +145,8 @@ def design(
     domain: tuple[float, float] | None = None,
     samples: int = 64,
     seed: int = 0,
+    potential_gain: np.ndarray | None = None,
+    damping: np.ndarray | None = None,
 ) -> Design:
     """Check the conditions in order; solve the matching ODEs where they allow it."""
     d = Design()
@@ -203,7 +232,7 @@ def design(
     )
     if not ok:
         return d
-    Md = matching.default_inertia(robot, q_star, r) if inertia is None else inertia
+    Md, d.P, d.K_v = matching.default_design(robot, q_star, r, inertia, potential_gain, damping)
     d.Md_star = Md
     lo_r, hi_r = robot.default_domain()
     wanted = (float(lo_r[r]), float(hi_r[r])) if domain is None else domain

@@ -109,7 +109,9 @@ from ..robot import Robot
 __all__ = [
     "MatchingTable",
     "Structure",
+    "default_design",
     "default_inertia",
+    "linear_closed_loop",
     "ode_rhs",
     "solve",
 ]
@@ -174,31 +176,34 @@ def structure(robot: Robot, Q: np.ndarray) -> Structure:
     return Structure(r, depends, potential, res_m, res_v, wm, wv)
 
 
-def default_inertia(robot: Robot, q_star: np.ndarray, r: int) -> np.ndarray:
-    """The default :math:`M_d^\\star = M_d(q_r^\\star)` (n, n) [kg], [kg m] or [kg m^2].
+def default_inertia(
+    robot: Robot, q_star: np.ndarray, r: int, kappa: float = 1.0, beta: float = 2.0
+) -> np.ndarray:
+    """A design :math:`M_d^\\star = M_d(q_r^\\star)` (n, n) [kg], [kg m] or [kg m^2].
 
     Chosen so that :math:`V_p''(q_r^\\star) = |\\partial_r\\partial_1 V(q^\\star)|` (V_d has
     a minimum at q* whether the open loop has one or not): its first column is
     :math:`c = M(q^\\star) w^\\star` with :math:`w^\\star = \\sigma e_r + t e_a`, σ the sign of
     :math:`\\partial_r \\partial_1 V(q^\\star)`, a the actuated coordinate with the largest
     coupling :math:`|m_{1a}|` (a = 1 when r is actuated) and t such that
-    :math:`c_1 = m_{11}(q^\\star)`; the lower block is
-    :math:`M_{aa}(q^\\star) + 2 c_{2:} c_{2:}^\\top / c_1`, whose Schur complement
-    :math:`M_{aa} + c_{2:} c_{2:}^\\top / c_1` is positive definite, so :math:`M_d^\\star > 0`.
+    :math:`c_1 = \\kappa\\, m_{11}(q^\\star)`; the lower block is
+    :math:`M_{aa}(q^\\star) + \\beta\\, c_{2:} c_{2:}^\\top / c_1` (β > 1), whose Schur complement
+    :math:`M_{aa} + (\\beta - 1) c_{2:} c_{2:}^\\top / c_1` is positive definite, so
+    :math:`M_d^\\star > 0`.
 
     Raises:
         IdaPbcError: no inertial coupling of q_1 with any actuated coordinate at q*
             (:math:`m_{1a} = 0`), or a potential without curvature there.
     """
     M = robot.mass_matrix(q_star)
-    h = float(robot.potential_hessian(q_star)[0, r])
-    scale = max(float(np.abs(robot.potential_hessian(q_star)).max()), 1e-300)
+    H = robot.potential_hessian(q_star)
+    h = float(H[0, r])
+    scale = max(float(np.abs(H).max()), 1e-300)
     if abs(h) <= STRUCTURE_TOLERANCE * scale:
         raise IdaPbcError(
             "V_d minimum",
             f"d^2 V / dq_1 dq_r = {h:.3g} at q*: the potential gives no curvature along the "
-            "characteristic direction, so no V_d of this family has a strict minimum at q*; "
-            "pass inertia= and check V_d with pp.check_idapbc",
+            "characteristic direction, so no V_d of this family has a strict minimum at q*",
         )
     sigma = 1.0 if h > 0 else -1.0
     n = robot.n
@@ -212,15 +217,87 @@ def default_inertia(robot: Robot, q_star: np.ndarray, r: int) -> np.ndarray:
                 "m_1a = 0 for every actuated coordinate at q*: the actuators do not move "
                 "q_1 through the inertia, and the default M_d does not exist; pass inertia=",
             )
-        w[a] = (M[0, 0] - sigma * M[0, 0]) / M[0, a]
+        w[a] = (kappa - sigma) * M[0, 0] / M[0, a]
     else:
-        w[0] = (M[0, 0] - sigma * M[0, r]) / M[0, 0]
+        w[0] = (kappa * M[0, 0] - sigma * M[0, r]) / M[0, 0]
     c = M @ w
     Md = np.empty((n, n))
     Md[:, 0] = c
     Md[0, :] = c
-    Md[1:, 1:] = M[1:, 1:] + 2.0 * np.outer(c[1:], c[1:]) / c[0]
+    Md[1:, 1:] = M[1:, 1:] + beta * np.outer(c[1:], c[1:]) / c[0]
     return Md
+
+
+def linear_closed_loop(
+    M: np.ndarray,
+    Md: np.ndarray,
+    r: int,
+    curvature: float,
+    P: np.ndarray,
+    Kv: np.ndarray,
+) -> np.ndarray:
+    """The closed loop linearised at (q*, 0) in x = (q - q*, qdot), (2n, 2n), in closed form.
+
+    At p = 0 the terms quadratic in p (J_2 p~, grad of p^T M^-1 p) drop out of the target,
+    which linearises to :math:`\\delta\\dot q = \\dot q`,
+    :math:`\\ddot q = -M^{-1}M_d M^{-1} K_d\\, \\delta q - M^{-1} G K_v G^\\top M_d^{-1} M \\dot q`,
+    :math:`K_d = \\nabla^2 V_d(q^\\star) = V_p'' e_r e_r^\\top + J_z^\\top P J_z`
+    (``curvature`` = V_p''(q_r*), M and M_d at q*).
+    """
+    n = len(M)
+    m = len(Kv)
+    w = np.linalg.solve(M, Md[:, 0])
+    others = [k for k in range(n) if k != r]
+    J = np.eye(n)[others]
+    J[:, r] -= w[others] / w[r]
+    Kd = J.T @ P @ J
+    Kd[r, r] += curvature
+    G = np.vstack([np.zeros((n - m, m)), np.eye(m)])
+    A = np.zeros((2 * n, 2 * n))
+    A[:n, n:] = np.eye(n)
+    A[n:, :n] = -np.linalg.solve(M, Md @ np.linalg.solve(M, Kd))
+    A[n:, n:] = -np.linalg.solve(M, G @ Kv @ G.T @ np.linalg.solve(Md, M))
+    return A
+
+
+#: The grids of the default design (:func:`default_design`): the first-column scale κ of
+#: :func:`default_inertia` and the damping K_v relative to λ_max(M_d*) (|V_p''| / m_11)^(1/2).
+KAPPAS = np.logspace(-2.0, 0.0, 9)
+DAMPINGS = np.logspace(-3.0, 3.0, 25)
+
+
+def default_design(
+    robot: Robot,
+    q_star: np.ndarray,
+    r: int,
+    inertia: np.ndarray | None,
+    potential_gain: np.ndarray | None,
+    damping: np.ndarray | None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(M_d*, P, K_v): the given ones, and for each one left ``None`` the grid point of
+    :data:`KAPPAS` x :data:`DAMPINGS` whose :func:`linear_closed_loop` decays fastest
+    (largest -max Re of its eigenvalues); P defaults to :math:`|V_p''(q_r^\\star)| I`.
+    Deterministic: no random draw."""
+    M = robot.mass_matrix(q_star)
+    h = float(robot.potential_hessian(q_star)[0, r])
+    n, m = robot.n, robot.m
+    rate0 = np.sqrt(abs(h) / M[0, 0])
+    cands = [inertia] if inertia is not None else [
+        default_inertia(robot, q_star, r, float(k)) for k in KAPPAS
+    ]
+    best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+    for Md in cands:
+        w = np.linalg.solve(M, Md[:, 0])
+        vpp = h / w[r]
+        P = abs(vpp) * np.eye(n - 1) if potential_gain is None else potential_gain
+        scale = float(np.linalg.eigvalsh(Md)[-1]) * rate0
+        kvs = [damping] if damping is not None else [f * scale * np.eye(m) for f in DAMPINGS]
+        for Kv in kvs:
+            rate = -float(np.linalg.eigvals(linear_closed_loop(M, Md, r, vpp, P, Kv)).real.max())
+            if best is None or rate > best[0]:
+                best = (rate, Md, P, Kv)
+    assert best is not None
+    return best[1], best[2], best[3]
 
 
 def ode_rhs(
@@ -285,14 +362,26 @@ class MatchingTable:
                 "matching ODEs were solved (IDAPBC(domain=...) sets it; pp.check_idapbc "
                 "says how far they can go)",
             )
-        h = (g[-1] - g[0]) / (len(g) - 1)
-        i = min(int((s - g[0]) / h), len(g) - 2)
-        t = (s - g[i]) / h
-        t2, t3 = t * t, t * t * t
-        h00, h10 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + t
-        h01, h11 = -2 * t3 + 3 * t2, t3 - t2
-        Y, D = self.values, self.slopes
-        return h00 * Y[i] + h10 * h * D[i] + h01 * Y[i + 1] + h11 * h * D[i + 1]
+        i = min(int((s - g[0]) * self._inv_h), len(g) - 2)
+        t = (s - g[i]) * self._inv_h
+        c = self._coefficients[i]
+        return c[0] + t * (c[1] + t * (c[2] + t * c[3]))
+
+    @property
+    def _inv_h(self) -> float:
+        return (len(self.grid) - 1) / (self.grid[-1] - self.grid[0])
+
+    @property
+    def _coefficients(self) -> np.ndarray:
+        """Per cell, the Hermite cubic in t = (s - s_i)/h: (N - 1, 4, n + 1), cached."""
+        c = self.__dict__.get("_c")
+        if c is None:
+            h = 1.0 / self._inv_h
+            Y0, Y1 = self.values[:-1], self.values[1:]
+            D0, D1 = h * self.slopes[:-1], h * self.slopes[1:]
+            c = np.stack([Y0, D0, 3 * (Y1 - Y0) - 2 * D0 - D1, 2 * (Y0 - Y1) + D0 + D1], axis=1)
+            object.__setattr__(self, "_c", c)
+        return c
 
 
 def solve(
