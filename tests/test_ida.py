@@ -8,6 +8,8 @@ target; H_d against an energy balance along runs on Pinocchio's ``aba``.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -16,6 +18,18 @@ import pidpbc_pin as pp
 from pidpbc_pin.ida import matching
 
 ROBOTS = ("cart_pole", "cart_pendulum_incline", "inertia_wheel_pendulum")
+DATA = Path(__file__).parent / "data"
+#: Two-link arm of Spong 1995 (tests/data/acrobot.urdf: the source in its comment).
+ARM = (DATA / "acrobot.urdf").read_text()
+FURUTA = (DATA / "furuta.urdf").read_text()
+
+
+def _load(name: str) -> pp.Robot:
+    if name == "furuta":
+        return pp.Robot.from_urdf(FURUTA, actuated=["arm"])
+    return pp.load_model(name)
+
+
 #: Relative step of the central differences of H, H_d, V, V_d.
 FD_STEP = 1e-6
 #: Tolerance of a residual evaluated by those differences, relative to its terms' size
@@ -26,9 +40,9 @@ FD_TOL = 1e-7
 CLOSED_FORM_TOL = 1e-8
 
 
-@pytest.fixture(scope="module", params=ROBOTS)
+@pytest.fixture(scope="module", params=(*ROBOTS, "furuta"))
 def ida(request: pytest.FixtureRequest) -> pp.IDAPBC:
-    robot = pp.load_model(request.param)
+    robot = _load(request.param)
     return pp.IDAPBC(robot, np.zeros(robot.n))
 
 
@@ -64,8 +78,8 @@ def test_matching_residuals_by_finite_differences(ida: pp.IDAPBC) -> None:
         p = M @ v
         pt = np.linalg.solve(Md, p)
         J2 = ida.interconnection(q, v)
-        T = _grad(lambda x: p @ np.linalg.solve(robot.mass_matrix(x), p), q)
-        Td = _grad(lambda x: p @ np.linalg.solve(ida.desired_inertia(x), p), q)
+        T = _grad(lambda x, p=p: p @ np.linalg.solve(robot.mass_matrix(x), p), q)
+        Td = _grad(lambda x, p=p: p @ np.linalg.solve(ida.desired_inertia(x), p), q)
         gV = _grad(robot.potential_energy, q)
         gVd = _grad(ida.desired_potential, q)
         MdMi = Md @ np.linalg.inv(M)
@@ -152,7 +166,12 @@ def test_linearisation_closed_form(ida: pp.IDAPBC) -> None:
 
 
 # ------------------------------------------------------------------ (b), (c) runs
-T_FINAL = {"cart_pole": 15.0, "cart_pendulum_incline": 15.0, "inertia_wheel_pendulum": 5.0}
+T_FINAL = {
+    "cart_pole": 15.0,
+    "cart_pendulum_incline": 15.0,
+    "inertia_wheel_pendulum": 5.0,
+    "furuta": 5.0,
+}
 #: Energy balance tolerance, relative to H_d(0): the run's integration tolerance (rtol
 #: 1e-8 on the state) carried into H_d.
 BALANCE_TOL = 1e-5
@@ -199,7 +218,8 @@ def test_protocol_members() -> None:
     runs = pp.simulate_many(ida, [[0.1, 0.0], [-0.1, 0.2]], t_final=3.0, n_jobs=1)
     assert len(runs) == 2
     moved = ida.with_setpoint([0.0, 1.0])
-    assert np.allclose(moved.q_star, [0.0, 1.0]) and moved.lyapunov([0.0, 1.0], [0, 0]) == 0.0
+    assert np.allclose(moved.q_star, [0.0, 1.0])
+    assert abs(moved.lyapunov([0.0, 1.0], [0.0, 0.0])) <= 1e-12
     stepper = ida.discrete(0.01)
     stepper.reset([0.1, 0.0])
     q, v = np.array([0.1, 0.0]), np.array([0.0, 0.3])
@@ -267,3 +287,36 @@ def test_check_given_domain_says_where() -> None:
     assert not report.holds
     bad = report.failed()[0]
     assert bad.worst_q is not None and 0.3 < abs(bad.worst_q[0]) <= 1.2
+
+
+@pytest.mark.parametrize(
+    ("actuated", "pidpbc_fails", "idapbc_fails"),
+    [
+        (["elbow"], {"A2", "A4"}, "potential on q_r"),  # acrobot
+        (["shoulder"], {"A3", "A4"}, "potential on q_r"),  # pendubot
+    ],
+)
+def test_two_link_arm_verdicts(
+    actuated: list[str], pidpbc_fails: set[str], idapbc_fails: str
+) -> None:
+    """Spong's two-link arm as acrobot and as pendubot: outside both methods, each report
+    naming its failing condition (IDA-PBC: M depends on the elbow alone, but dV/dq_u on both
+    angles, outside the closed solution of the potential PDE used here)."""
+    robot = pp.Robot.from_urdf(ARM, actuated=actuated)
+    pid = pp.check_assumptions(robot, samples=64, seed=0)
+    assert not pid.in_class
+    assert {r.name for r in pid.failed()} & {"A1", "A2", "A3", "A4", "A6"} == pidpbc_fails
+    report = pp.check_idapbc(robot, samples=16)
+    assert not report.holds
+    assert report["M on one coordinate"].holds and "elbow" in report["M on one coordinate"].message
+    assert report.failed()[0].name == idapbc_fails
+
+
+def test_furuta_verdicts() -> None:
+    """The Furuta pendulum of tests/data: outside PID-PBC (A3: m_aa is not constant), inside
+    IDA-PBC (its runs are in test_hd_decreases_and_runs_converge)."""
+    robot = _load("furuta")
+    pid = pp.check_assumptions(robot, samples=64, seed=0)
+    assert {r.name for r in pid.failed()} & {"A1", "A2", "A3", "A4", "A6"} == {"A3"}
+    report = pp.check_idapbc(robot, samples=16)
+    assert report.holds and report.q_r == "pendulum"

@@ -107,7 +107,7 @@ def check_idapbc(
     try:
         d = design(robot, q, Md, domain, samples, seed)
     except IdaPbcError as exc:  # the default M_d does not exist: report that condition
-        results = (
+        results: tuple[AssumptionResult, ...] = (
             AssumptionResult(
                 exc.condition,
                 DESCRIPTIONS.get(exc.condition, exc.condition),
@@ -119,7 +119,7 @@ def check_idapbc(
             ),
         )
         return _report(robot, q, results, samples, seed, None, None)
-    results = tuple(
+    checked = tuple(
         AssumptionResult(
             c.name,
             DESCRIPTIONS[c.name],
@@ -134,7 +134,7 @@ def check_idapbc(
         for c in d.conditions
     )
     q_r = robot.coordinate_names[d.r] if len(d.conditions) > 2 else None
-    return _report(robot, q, results, samples, seed, q_r, d.interval)
+    return _report(robot, q, checked, samples, seed, q_r, d.interval)
 
 
 def _report(

@@ -1,7 +1,7 @@
 """``IDAPBC``: total energy shaping for underactuation degree one, from any URDF.
 
-The law (Ortega, Spong, Gomez-Estern, Blankenstein 2002, eq. (13); Acosta et al. 2005,
-eq. (5)), with :math:`G = [0;\\ I_m]` (so :math:`(G^\\top G)^{-1}G^\\top` keeps the actuated
+The law (the IDA-PBC of Ortega, Spong, Gomez-Estern, Blankenstein 2002, Sec. III, as used by
+Acosta et al. 2005 for underactuation degree one), with :math:`G = [0;\\ I_m]` (so :math:`(G^\\top G)^{-1}G^\\top` keeps the actuated
 rows), :math:`p = M(q)\\dot q` and :math:`\\tilde p = M_d^{-1}(q) p`:
 
 .. math::
@@ -25,13 +25,13 @@ port-Hamiltonian target of the matching module and, along it,
 
 :meth:`IDAPBC.lyapunov` and :meth:`IDAPBC.dissipation_rate`. (q*, 0) is a strict minimum
 of H_d (condition ``V_d minimum``), hence stable; asymptotically stable when
-:math:`G^\\top M_d^{-1} p \\equiv 0` only at q* (LaSalle; Acosta 2005, Prop. 1, which this
+:math:`G^\\top M_d^{-1} p \\equiv 0` only at q* (LaSalle's invariance principle, the argument of both papers, which this
 library checks on runs, not in general).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -41,9 +41,6 @@ from ..linearization import Linearization, linearize
 from ..robot import Robot
 from .design import Design, check_inertia, design, square
 
-if TYPE_CHECKING:
-    from collections.abc import Mapping
-
 __all__ = ["IDAPBC", "DiscreteIDAPBC"]
 
 _NO_STATE = np.zeros(0)
@@ -51,6 +48,20 @@ _NO_STATE.setflags(write=False)
 
 #: Relative step of the central differences of :meth:`IDAPBC.linearize`.
 LINEARIZE_STEP = 1e-6
+
+
+class _Terms(NamedTuple):
+    """The design's terms at one configuration (see :meth:`IDAPBC._terms`)."""
+
+    M: np.ndarray  # M(q)
+    D: np.ndarray  # dM/dq, D[:, :, k] = dM/dq_k
+    gV: np.ndarray  # grad V
+    Md: np.ndarray  # M_d(q_r)
+    W: np.ndarray  # M^-1 M_d
+    dmd: float  # m_d11'(q_r)
+    w: np.ndarray  # W e_1
+    gVd: np.ndarray  # grad V_d
+    Vd: float  # V_d
 
 
 class IDAPBC:
@@ -124,7 +135,11 @@ class IDAPBC:
             if not lo < hi:
                 raise ConfigurationError(f"domain must have lower < upper, got {domain!r}")
             domain = (lo, hi)
-        P = None if potential_gain is None else square("potential_gain", potential_gain, n - 1, True)
+        P = (
+            None
+            if potential_gain is None
+            else square("potential_gain", potential_gain, n - 1, True)
+        )
         Kv = None if damping is None else square("damping", damping, m, True)
         d: Design = design(robot, q_star, Md, domain, samples, seed, P, Kv)
         bad = d.first_failure()
@@ -178,7 +193,7 @@ class IDAPBC:
         return np.zeros(0)
 
     # ------------------------------------------------------------------ the design
-    def _terms(self, q: np.ndarray) -> dict[str, np.ndarray | float]:
+    def _terms(self, q: np.ndarray) -> _Terms:
         """M, dM/dq, grad V, M_d, m_d11', w, z, grad V_d, V_d at q (checked)."""
         robot, r, n = self.robot, self.r, self.robot.n
         y = self.table(float(q[r]))
@@ -197,7 +212,7 @@ class IDAPBC:
         gVd[o] = Pz
         gVd[r] = float(gV[0]) / w[r] - float((w[o] / w[r]) @ Pz)
         Vd = float(y[n]) + 0.5 * float(z @ Pz)
-        return {"M": M, "D": D, "gV": gV, "Md": Md, "W": W, "dmd": dmd, "w": w, "gVd": gVd, "Vd": Vd}
+        return _Terms(M, D, gV, Md, W, dmd, w, gVd, Vd)
 
     def desired_inertia(self, q: ArrayLike) -> np.ndarray:
         """M_d(q_r) (n, n): m_d11 from the kinetic ODE, the rest of ``inertia``."""
@@ -208,11 +223,11 @@ class IDAPBC:
 
     def desired_potential(self, q: ArrayLike) -> float:
         """V_d(q) = V_p(q_r) + 1/2 z^T P z [J] (0 at q*)."""
-        return float(self._terms(self.robot.check_vector(q))["Vd"])
+        return float(self._terms(self.robot.check_vector(q)).Vd)
 
     def desired_potential_gradient(self, q: ArrayLike) -> np.ndarray:
         """grad V_d(q) (n,) = V_p'(q_r) e_r + J_z^T P z [N] or [N m]."""
-        return np.array(self._terms(self.robot.check_vector(q))["gVd"])
+        return np.array(self._terms(self.robot.check_vector(q)).gVd)
 
     def momentum(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """p = M(q) qdot (n,)."""
@@ -223,12 +238,10 @@ class IDAPBC:
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
         t = self._terms(q)
-        return self._j2(t, np.linalg.solve(t["Md"], t["M"] @ v))
+        return self._j2(t, np.linalg.solve(t.Md, t.M @ v))
 
-    def _j2(self, t: Mapping[str, object], pt: np.ndarray) -> np.ndarray:
-        D, W = np.asarray(t["D"]), np.asarray(t["W"])
-        w = np.asarray(t["w"])
-        dmd = float(t["dmd"])  # type: ignore[arg-type]
+    def _j2(self, t: _Terms, pt: np.ndarray) -> np.ndarray:
+        D, W, w, dmd = t.D, t.W, t.w, t.dmd
         r, n = self.r, self.robot.n
         S = np.zeros((n, n))
         if r == 0:
@@ -243,25 +256,25 @@ class IDAPBC:
         J[1:, 0] = -j[1:]
         return J
 
-    def _law(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, dict[str, object]]:
-        """The bracket of the module docstring (n,) and the terms."""
+    def _law(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bracket of the module docstring (n,) and p~ = M_d^-1 M qdot (n,)."""
         t = self._terms(q)
-        M, D, Md = (np.asarray(t[k]) for k in ("M", "D", "Md"))
+        M, D, Md = t.M, t.D, t.Md
         p = M @ v
         pt = np.linalg.solve(Md, p)
-        gH = -0.5 * (v @ D.reshape(len(v), -1)).reshape(len(v), -1).T @ v + np.asarray(t["gV"])
-        gHd = np.array(t["gVd"], dtype=float)
-        gHd[self.r] -= 0.5 * float(t["dmd"]) * pt[0] ** 2  # type: ignore[arg-type]
-        bracket = gH - np.asarray(t["W"]).T @ gHd + self._j2(t, pt) @ pt
-        return bracket, {**t, "p": p, "pt": pt}
+        gH = -0.5 * (v @ D.reshape(len(v), -1)).reshape(len(v), -1).T @ v + t.gV
+        gHd = np.array(t.gVd, dtype=float)
+        gHd[self.r] -= 0.5 * t.dmd * pt[0] ** 2
+        bracket = gH - t.W.T @ gHd + self._j2(t, pt) @ pt
+        return bracket, pt
 
     def torque(self, q: ArrayLike, v: ArrayLike) -> np.ndarray:
         """u = G^T (grad_q H - M_d M^-1 grad_q H_d + J_2 p~) - K_v G^T p~, (m,) [N] or [N m]."""
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
-        bracket, t = self._law(q, v)
+        bracket, pt = self._law(q, v)
         s = self.robot.s
-        return bracket[s:] - self.K_v @ np.asarray(t["pt"])[s:]
+        return bracket[s:] - self.K_v @ pt[s:]
 
     def matching_residual(self, q: ArrayLike, v: ArrayLike) -> float:
         """The first row of the bracket (the part G^T drops) [N] or [N m]: (KE) + (PE), 0 to
@@ -276,8 +289,8 @@ class IDAPBC:
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
         t = self._terms(q)
-        p = np.asarray(t["M"]) @ v
-        return 0.5 * float(p @ np.linalg.solve(np.asarray(t["Md"]), p)) + float(t["Vd"])  # type: ignore[arg-type]
+        p = t.M @ v
+        return 0.5 * float(p @ np.linalg.solve(t.Md, p)) + t.Vd
 
     def dissipation_rate(
         self, q: ArrayLike, v: ArrayLike, xi: ArrayLike | None = None, xi_dot: object = None
@@ -286,7 +299,7 @@ class IDAPBC:
         q = self.robot.check_vector(q)
         v = self.robot.check_vector(v, "v")
         t = self._terms(q)
-        pa = np.linalg.solve(np.asarray(t["Md"]), np.asarray(t["M"]) @ v)[self.robot.s :]
+        pa = np.linalg.solve(t.Md, t.M @ v)[self.robot.s :]
         return float(pa @ self.K_v @ pa)
 
     def lyapunov_rate(self, q: ArrayLike, v: ArrayLike) -> float:
@@ -310,12 +323,12 @@ class IDAPBC:
     def certified_level(self) -> float:
         """c* = min(V_p(lower), V_p(upper)) [J], the ends of the solved interval of q_r.
 
-        Since :math:`H_d \ge V_d \ge V_p(q_r)` and V_p increases away from q_r*
-        (condition ``V_d minimum``), the set :math:`\{H_d < c^\star\}` with q_r in the
+        Since :math:`H_d \\ge V_d \\ge V_p(q_r)` and V_p increases away from q_r*
+        (condition ``V_d minimum``), the set :math:`\\{H_d < c^\\star\\}` with q_r in the
         interval keeps q_r off the interval's ends; H_d does not increase along the closed
         loop, so the set is forward invariant and every run from it stays where the design
         holds (M_d > 0, the matching ODEs solved). Convergence to q* inside it rests on
-        LaSalle's argument (Acosta et al. 2005, Prop. 1), which the runs check, not this."""
+        LaSalle's argument (the papers' own), which the runs check, not this."""
         n = self.robot.n
         t = self.table
         return float(min(t.values[0, n], t.values[-1, n]))

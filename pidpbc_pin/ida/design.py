@@ -239,9 +239,7 @@ def design(
     d.requested = domain
     s0 = float(q_star[r])
     if not wanted[0] <= s0 <= wanted[1]:
-        raise ConfigurationError(
-            f"domain {wanted} must contain q_r* = {s0:.6g} ({names[r]})"
-        )
+        raise ConfigurationError(f"domain {wanted} must contain q_r* = {s0:.6g} ({names[r]})")
     w0 = np.linalg.solve(robot.mass_matrix(q_star), Md[:, 0])
     if abs(w0[r]) <= 1e-12 * np.abs(w0).max():
         add(
@@ -314,7 +312,7 @@ def _conditions(
     Md: np.ndarray,
 ) -> None:
     add = d.conditions.append
-    r, n = d.r, robot.n
+    r = d.r
     unit = "m" if robot.joint_kinds[r] == "prismatic" else "rad"
     name = robot.coordinate_names[r]
 
@@ -349,7 +347,8 @@ def _conditions(
         worst = float(m[k])
         ok = worst >= MARGIN
         msg = (
-            f"lambda_min(M_d) / lambda_min(M_d*) >= {worst:.3g}, reached at {name} = {table.grid[k]:.4g} {unit}"
+            f"lambda_min(M_d) / lambda_min(M_d*) >= {worst:.3g}, reached at {name} = "
+            f"{table.grid[k]:.4g} {unit}"
             if key == "M_d > 0"
             else f"V_p'(s) / ((s - s*) V_p''(s*)) >= {worst:.3g} (at {name} = "
             f"{table.grid[k]:.4g} {unit})"
@@ -359,7 +358,6 @@ def _conditions(
             ok = ok and hess > 0
             msg += f"; smallest eigenvalue of the Hessian of V_d at q*: {hess:.3g}"
         add(Condition(key, ok, worst, MARGIN, at(float(table.grid[k])), msg, sense=">="))
-    _ = n
 
 
 def _vd_hessian_min(robot: Robot, q_star: np.ndarray, r: int, Md: np.ndarray) -> float:

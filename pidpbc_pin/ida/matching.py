@@ -7,8 +7,8 @@ annihilator :math:`G^\\perp = e_1^\\top`; its inertia matrix depends on one coor
 :math:`q_r` (actuated or not) at most, :math:`M = M(q_r)`. In momenta
 :math:`p = M(q)\\dot q`, :math:`H = \\tfrac12 p^\\top M^{-1} p + V(q)`.
 
-**The target** (Ortega, Spong, Gomez-Estern, Blankenstein, IEEE TAC 2002, eq. (8); Acosta
-2005, eq. (4)):
+**The target** (the port-Hamiltonian closed loop of Ortega, Spong, Gomez-Estern,
+Blankenstein, IEEE TAC 47(8), 2002, "Ortega 2002" below, taken up by Acosta 2005):
 
 .. math::
 
@@ -18,7 +18,7 @@ annihilator :math:`G^\\perp = e_1^\\top`; its inertia matrix depends on one coor
     H_d = \\tfrac12 p^\\top M_d^{-1}(q) p + V_d(q),
 
 which the law of :mod:`pidpbc_pin.ida.controller` gives iff the **matching equations**
-(Acosta 2005, eqs. (6)-(7)) hold:
+(the kinetic- and potential-energy PDEs of both papers) hold:
 
 .. math::
 
@@ -38,7 +38,7 @@ for :math:`d/dq_r`, and
 (M, M_d symmetric). With M and M_d functions of q_r alone, only the r-th entry of each
 gradient in (KE) is non-zero: :math:`e_1^\\top\\nabla_q(p^\\top M^{-1}p) = \\delta\\,
 \\tilde p^\\top M_d (M^{-1})' M_d \\tilde p` and :math:`e_1^\\top M_d M^{-1}\\nabla_q(p^\\top
-M_d^{-1} p) = -w_r\\, \\tilde p^\\top M_d' \\tilde p`. Take, as Acosta 2005 does (eq. (10)),
+M_d^{-1} p) = -w_r\\, \\tilde p^\\top M_d' \\tilde p`. Take, in the spirit of Acosta 2005's parametrisation of J_2,
 :math:`J_2` with only its first row and column non-zero, :math:`(J_2)_{1k} = \\tilde p^\\top
 \\alpha_k = -(J_2)_{k1}` (k = 2..n), and let A be the n x n matrix of columns
 :math:`(0, \\alpha_2, \\ldots, \\alpha_n)`; then :math:`2 e_1^\\top J_2\\tilde p =
@@ -51,7 +51,7 @@ M_d^{-1} p) = -w_r\\, \\tilde p^\\top M_d' \\tilde p`. Take, as Acosta 2005 does
            = -\\delta\\, (M^{-1}M_d)^\\top M' (M^{-1}M_d) + w_r M_d'.
 
 Every entry of :math:`A + A^\\top` is free but the (1,1) one, which is 0 (the first column
-of A is 0). So (KE) is **one ODE** (the scalar form of Acosta 2005's eq. (11) for this J_2),
+of A is 0). So (KE) is **one ODE** (for this J_2 and M_d' = m_d11' e_1 e_1^T, see below),
 
 .. math::
 
@@ -67,7 +67,7 @@ the potential equation below.
 **Potential energy: characteristics.** (PE) is the linear first-order PDE
 :math:`w(q_r)^\\top\\nabla V_d = \\partial V/\\partial q_1`. When
 :math:`\\partial V/\\partial q_1` depends on q_r alone (gravity on a pendulum, an incline's
-slope on a cart), its general solution (Acosta 2005, eq. (15)) is
+slope on a cart), its general solution, by the method of characteristics as in Acosta 2005, is
 
 .. math::
 
@@ -99,6 +99,7 @@ from ``pin.computeRNEADerivatives``), at q* with q_r moved.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.integrate import solve_ivp
@@ -282,9 +283,11 @@ def default_design(
     h = float(robot.potential_hessian(q_star)[0, r])
     n, m = robot.n, robot.m
     rate0 = np.sqrt(abs(h) / M[0, 0])
-    cands = [inertia] if inertia is not None else [
-        default_inertia(robot, q_star, r, float(k)) for k in KAPPAS
-    ]
+    cands = (
+        [inertia]
+        if inertia is not None
+        else [default_inertia(robot, q_star, r, float(k)) for k in KAPPAS]
+    )
     best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
     for Md in cands:
         w = np.linalg.solve(M, Md[:, 0])
@@ -410,8 +413,8 @@ def solve(
         return float(ode_rhs(robot, q_star, r, Md_star, s, float(y[0]))[0][r])
 
     w_r.terminal = True  # type: ignore[attr-defined]
-    ends = []
-    sols = []
+    ends: list[float] = []
+    sols: list[Any] = []  # scipy OdeResult, or None where the interval ends at q_r*
     for end in (interval[0], interval[1]):
         if end == s0:
             ends.append(s0)
