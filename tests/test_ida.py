@@ -137,7 +137,7 @@ def test_cart_pole_closed_form() -> None:
         ww = w(q1)
         gamma = quad(lambda x: w(x)[1] / w(x)[0], 0.0, q1, epsabs=1e-14, epsrel=1e-13)[0]
         z = q[1] - gamma
-        P = ctrl.P[0, 0]
+        P = ctrl.potential_gain[0, 0]
         dVd = np.array([-mgl * np.sin(q1) / ww[0] - ww[1] / ww[0] * P * z, P * z])
         p = M @ v
         pt = np.linalg.solve(Md, p)
@@ -159,7 +159,7 @@ def test_linearisation_closed_form(ida: pp.IDAPBC) -> None:
     M = robot.mass_matrix(ida.q_star)
     w = np.linalg.solve(M, ida.inertia[:, 0])
     vpp = robot.potential_hessian(ida.q_star)[0, ida.r] / w[ida.r]
-    A = matching.linear_closed_loop(M, ida.inertia, ida.r, vpp, ida.P, ida.K_v)
+    A = matching.linear_closed_loop(M, ida.inertia, ida.r, vpp, ida.potential_gain, ida.K_v)
     L = ida.linearize().A
     assert np.abs(L - A).max() <= 1e-8 * np.abs(A).max(), robot.name
     assert np.all(ida.poles().real < 0), robot.name
@@ -212,11 +212,13 @@ def test_hd_decreases_and_runs_converge(ida: pp.IDAPBC) -> None:
 
 
 def test_protocol_members() -> None:
-    """simulate_many, with_setpoint, discrete(dt) on the IDAPBC unchanged."""
+    """simulate_many, basin_map, with_setpoint, discrete(dt) on the IDAPBC unchanged."""
     robot = pp.load_model("inertia_wheel_pendulum")
     ida = pp.IDAPBC(robot, np.zeros(2))
-    runs = pp.simulate_many(ida, [[0.1, 0.0], [-0.1, 0.2]], t_final=3.0, n_jobs=1)
+    runs = pp.simulate_many(ida, [[0.05, 0.0], [-0.05, 0.0]], t_final=2.0, n_jobs=1)
     assert len(runs) == 2
+    basin = pp.basin_map(ida, {"pendulum": [-0.05, 0.05]}, t_final=2.0, n_jobs=1)
+    assert len(basin.to_pandas()) == 2
     moved = ida.with_setpoint([0.0, 1.0])
     assert np.allclose(moved.q_star, [0.0, 1.0])
     assert abs(moved.lyapunov([0.0, 1.0], [0.0, 0.0])) <= 1e-12

@@ -1,8 +1,9 @@
 """``IDAPBC``: total energy shaping for underactuation degree one, from any URDF.
 
-The law (the IDA-PBC of Ortega, Spong, Gomez-Estern, Blankenstein 2002, Sec. III, as used by
-Acosta et al. 2005 for underactuation degree one), with :math:`G = [0;\\ I_m]` (so :math:`(G^\\top G)^{-1}G^\\top` keeps the actuated
-rows), :math:`p = M(q)\\dot q` and :math:`\\tilde p = M_d^{-1}(q) p`:
+The law (the IDA-PBC of Ortega, Spong, Gomez-Estern, Blankenstein 2002, as used by Acosta
+et al. 2005 for underactuation degree one), with :math:`G = [0;\\ I_m]` (so
+:math:`(G^\\top G)^{-1}G^\\top` keeps the actuated rows), :math:`p = M(q)\\dot q` and
+:math:`\\tilde p = M_d^{-1}(q) p`:
 
 .. math::
 
@@ -25,8 +26,8 @@ port-Hamiltonian target of the matching module and, along it,
 
 :meth:`IDAPBC.lyapunov` and :meth:`IDAPBC.dissipation_rate`. (q*, 0) is a strict minimum
 of H_d (condition ``V_d minimum``), hence stable; asymptotically stable when
-:math:`G^\\top M_d^{-1} p \\equiv 0` only at q* (LaSalle's invariance principle, the argument of both papers, which this
-library checks on runs, not in general).
+:math:`G^\\top M_d^{-1} p \\equiv 0` only at q* (LaSalle's invariance principle, the
+argument of both papers, which this library checks on runs, not in general).
 """
 
 from __future__ import annotations
@@ -72,17 +73,19 @@ class IDAPBC:
         q_star: the equilibrium (n,), paper order (:math:`\\partial V/\\partial q_u(q^\\star) = 0`).
         inertia: :math:`M_d(q_r^\\star)` (n, n) symmetric positive definite [kg], [kg m],
             [kg m^2]; its entries but (1,1) stay constant, m_d11 follows the kinetic ODE.
-            Default: :func:`~pidpbc_pin.ida.matching.default_inertia` (first column
+            Default: a :func:`~pidpbc_pin.ida.matching.default_inertia` (first column
             :math:`M(q^\\star) w^\\star` with :math:`|w_r^\\star| = 1`, the sign that gives V_d
-            a minimum).
+            a minimum), its scale κ chosen as below.
         potential_gain: P of :math:`\\Phi(z) = \\tfrac12 z^\\top P z`, scalar, (n-1,) or
-            (n-1, n-1), positive definite [J/m^2] or [J/rad^2]. Default:
-            :math:`V_p''(q_r^\\star)\\, I` (the curvature of V_d along q_r at q*).
+            (n-1, n-1), positive definite [J/m^2] or [J/rad^2].
         damping: :math:`K_v`, scalar, (m,) or (m, m), positive definite, [N s/m] or
-            [N m s/rad] per unit of :math:`\\tilde p = M_d^{-1}p` [m/s] or [rad/s]. Default:
-            the smallest eigenvalue of :math:`M_d^\\star` times
-            :math:`\\sqrt{V_p''(q_r^\\star)/m_{11}(q^\\star)}` [1/s], a rate on the scale of
-            the open loop's own (an untuned choice; tune it with :meth:`poles`).
+            [N m s/rad] per unit of :math:`\\tilde p = M_d^{-1}p` [m/s] or [rad/s].
+
+            Defaults of the three (each one left ``None``):
+            :func:`~pidpbc_pin.ida.matching.default_design`, a deterministic search over a
+            grid of designs of the linearised closed loop (closed form): the fastest decay up
+            to half the open loop's rate, then the smallest feedback gain. Untuned beyond
+            that: choose them for your robot's torques (``poles()``, ``torque()``).
         domain: the interval (lower, upper) of q_r [rad] or [m] on which the matching ODEs
             are solved and every condition must hold; default: the largest interval about
             q_r* inside the robot's default range where they hold
@@ -90,8 +93,9 @@ class IDAPBC:
         samples, seed: the seeded samples of the structural checks.
 
     Attributes:
-        robot, q_star, r (index of q_r), inertia (M_d*), P, K_v, interval (the q_r interval
-        solved), table (:class:`~pidpbc_pin.ida.matching.MatchingTable`), design.
+        robot, q_star, r (index of q_r), inertia (M_d*), potential_gain (P), K_v,
+        interval (the q_r interval solved), table
+        (:class:`~pidpbc_pin.ida.matching.MatchingTable`), design.
 
     Raises:
         IdaPbcError: the first condition of :func:`~pidpbc_pin.check_idapbc` that fails
@@ -155,10 +159,10 @@ class IDAPBC:
         self.table = d.table
         self.interval = d.interval
         self._others = np.array([k for k in range(n) if k != d.r], dtype=int)
-        self.P = np.array(d.P, dtype=float)
+        self.potential_gain = np.array(d.P, dtype=float)
         self.K_v = np.array(d.K_v, dtype=float)
         self._params = (inertia, potential_gain, damping, domain, samples, seed)
-        for a in (self.inertia, self.P, self.K_v):
+        for a in (self.inertia, self.potential_gain, self.K_v):
             a.setflags(write=False)
 
     def __repr__(self) -> str:
@@ -207,7 +211,7 @@ class IDAPBC:
         dmd = float(w @ D[:, :, 0] @ w) / w[r] if r == 0 else 0.0
         o = self._others
         z = q[o] - self.q_star[o] - y[1:n]
-        Pz = self.P @ z
+        Pz = self.potential_gain @ z
         gVd = np.zeros(n)
         gVd[o] = Pz
         gVd[r] = float(gV[0]) / w[r] - float((w[o] / w[r]) @ Pz)

@@ -38,7 +38,8 @@ for :math:`d/dq_r`, and
 (M, M_d symmetric). With M and M_d functions of q_r alone, only the r-th entry of each
 gradient in (KE) is non-zero: :math:`e_1^\\top\\nabla_q(p^\\top M^{-1}p) = \\delta\\,
 \\tilde p^\\top M_d (M^{-1})' M_d \\tilde p` and :math:`e_1^\\top M_d M^{-1}\\nabla_q(p^\\top
-M_d^{-1} p) = -w_r\\, \\tilde p^\\top M_d' \\tilde p`. Take, in the spirit of Acosta 2005's parametrisation of J_2,
+M_d^{-1} p) = -w_r\\, \\tilde p^\\top M_d' \\tilde p`. Take, in the spirit of Acosta
+2005's parametrisation of J_2,
 :math:`J_2` with only its first row and column non-zero, :math:`(J_2)_{1k} = \\tilde p^\\top
 \\alpha_k = -(J_2)_{k1}` (k = 2..n), and let A be the n x n matrix of columns
 :math:`(0, \\alpha_2, \\ldots, \\alpha_n)`; then :math:`2 e_1^\\top J_2\\tilde p =
@@ -265,6 +266,11 @@ def linear_closed_loop(
 #: :func:`default_inertia` and the damping K_v relative to λ_max(M_d*) (|V_p''| / m_11)^(1/2).
 KAPPAS = np.logspace(-2.0, 0.0, 9)
 DAMPINGS = np.logspace(-3.0, 3.0, 25)
+#: The grid of P relative to |V_p''(q_r*)| (the curvature of V_d along z against that along q_r).
+POTENTIAL_GAINS = np.logspace(-2.0, 0.0, 5)
+#: The default design's decay target, relative to the open loop's rate (|V_p''| / m_11)^(1/2):
+#: among the designs reaching it, the one with the smallest linear feedback gain |K|_F.
+DECAY_TARGET = 0.5
 
 
 def default_design(
@@ -275,10 +281,14 @@ def default_design(
     potential_gain: np.ndarray | None,
     damping: np.ndarray | None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(M_d*, P, K_v): the given ones, and for each one left ``None`` the grid point of
-    :data:`KAPPAS` x :data:`DAMPINGS` whose :func:`linear_closed_loop` decays fastest
-    (largest -max Re of its eigenvalues); P defaults to :math:`|V_p''(q_r^\\star)| I`.
-    Deterministic: no random draw."""
+    """(M_d*, P, K_v): the given ones, and a grid point for each one left ``None``.
+
+    The grid is :data:`KAPPAS` x :data:`POTENTIAL_GAINS` x :data:`DAMPINGS` (P relative to
+    :math:`|V_p''(q_r^\\star)| I`). Chosen: the design whose :func:`linear_closed_loop` decays
+    fastest (largest -max Re of its eigenvalues) up to :data:`DECAY_TARGET` times the open
+    loop's rate :math:`(|\\partial_r\\partial_1 V| / m_{11})^{1/2}`; among those reaching it,
+    the one with the smallest linear feedback gain (Frobenius norm of du/dx at q*, mixed
+    units: a tie-break, not an optimum). Deterministic: no random draw."""
     M = robot.mass_matrix(q_star)
     h = float(robot.potential_hessian(q_star)[0, r])
     n, m = robot.n, robot.m
@@ -288,19 +298,34 @@ def default_design(
         if inertia is not None
         else [default_inertia(robot, q_star, r, float(k)) for k in KAPPAS]
     )
-    best: tuple[float, np.ndarray, np.ndarray, np.ndarray] | None = None
+    HV = robot.potential_hessian(q_star)
+    G = np.vstack([np.zeros((n - m, m)), np.eye(m)])
+    target = DECAY_TARGET * rate0
+    best: tuple[float, float, np.ndarray, np.ndarray, np.ndarray] | None = None
     for Md in cands:
         w = np.linalg.solve(M, Md[:, 0])
         vpp = h / w[r]
-        P = abs(vpp) * np.eye(n - 1) if potential_gain is None else potential_gain
+        Ps = (
+            [f * abs(vpp) * np.eye(n - 1) for f in POTENTIAL_GAINS]
+            if potential_gain is None
+            else [potential_gain]
+        )
         scale = float(np.linalg.eigvalsh(Md)[-1]) * rate0
         kvs = [damping] if damping is not None else [f * scale * np.eye(m) for f in DAMPINGS]
-        for Kv in kvs:
-            rate = -float(np.linalg.eigvals(linear_closed_loop(M, Md, r, vpp, P, Kv)).real.max())
-            if best is None or rate > best[0]:
-                best = (rate, Md, P, Kv)
+        for P, Kv in ((P, Kv) for P in Ps for Kv in kvs):
+            A = linear_closed_loop(M, Md, r, vpp, P, Kv)
+            rate = min(-float(np.linalg.eigvals(A).real.max()), target)
+            # the linear feedback u - u* = K (x - x*): G K = M (A_cl - A_open) on the qdd rows
+            GK = M @ A[n:] - np.hstack([-HV, np.zeros((n, n))])
+            gain = float(np.linalg.norm(G.T @ GK))
+            if (
+                best is None
+                or rate > best[0] * (1 + 1e-9)
+                or (rate >= best[0] * (1 - 1e-9) and gain < best[1])
+            ):
+                best = (rate, gain, Md, P, Kv)
     assert best is not None
-    return best[1], best[2], best[3]
+    return best[2], best[3], best[4]
 
 
 def ode_rhs(
