@@ -8,6 +8,7 @@ target; H_d against an energy balance along runs on Pinocchio's ``aba``.
 
 from __future__ import annotations
 
+import doctest
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ import pytest
 from scipy.integrate import quad
 
 import pidpbc_pin as pp
-from pidpbc_pin.ida import matching
+from pidpbc_pin.ida import check, controller, matching
 
 ROBOTS = ("cart_pole", "cart_pendulum_incline", "inertia_wheel_pendulum")
 DATA = Path(__file__).parent / "data"
@@ -322,3 +323,9 @@ def test_furuta_verdicts() -> None:
     assert {r.name for r in pid.failed()} & {"A1", "A2", "A3", "A4", "A6"} == {"A3"}
     report = pp.check_idapbc(robot, samples=16)
     assert report.holds and report.q_r == "pendulum"
+
+
+@pytest.mark.parametrize("module", [controller, check])
+def test_docstring_examples(module: object) -> None:
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)  # type: ignore[arg-type]
+    assert result.attempted > 0 and result.failed == 0

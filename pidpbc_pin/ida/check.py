@@ -27,7 +27,10 @@ __all__ = ["IdaReport", "check_idapbc"]
 class IdaReport(CheckReport):
     """The results of :func:`check_idapbc` for one robot.
 
-    Attributes (besides :class:`~pidpbc_pin.reports.CheckReport`'s):
+    Besides the fields of :class:`~pidpbc_pin.reports.CheckReport` (``results``, ``samples``,
+    ``seed``, ``domain``, ``robot_name``, ``coordinate_names``):
+
+    Attributes:
         q_star: the equilibrium the design was checked at (n,).
         q_r: the coordinate the matching ODEs run along (its joint name), or ``None`` when
             the check stopped before finding it.

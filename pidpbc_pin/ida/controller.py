@@ -79,13 +79,8 @@ class IDAPBC:
         potential_gain: P of :math:`\\Phi(z) = \\tfrac12 z^\\top P z`, scalar, (n-1,) or
             (n-1, n-1), positive definite [J/m^2] or [J/rad^2].
         damping: :math:`K_v`, scalar, (m,) or (m, m), positive definite, [N s/m] or
-            [N m s/rad] per unit of :math:`\\tilde p = M_d^{-1}p` [m/s] or [rad/s].
-
-            Defaults of the three (each one left ``None``):
-            :func:`~pidpbc_pin.ida.matching.default_design`, a deterministic search over a
-            grid of designs of the linearised closed loop (closed form): the fastest decay up
-            to half the open loop's rate, then the smallest feedback gain. Untuned beyond
-            that: choose them for your robot's torques (``poles()``, ``torque()``).
+            [N m s/rad] per unit of :math:`\\tilde p = M_d^{-1}p` [m/s] or [rad/s]. The
+            defaults of these three: see below.
         domain: the interval (lower, upper) of q_r [rad] or [m] on which the matching ODEs
             are solved and every condition must hold; default: the largest interval about
             q_r* inside the robot's default range where they hold
@@ -93,9 +88,12 @@ class IDAPBC:
         samples, seed: the seeded samples of the structural checks.
 
     Attributes:
-        robot, q_star, r (index of q_r), inertia (M_d*), potential_gain (P), K_v,
-        interval (the q_r interval solved), table
-        (:class:`~pidpbc_pin.ida.matching.MatchingTable`), design.
+        robot, q_star: the nominal model and the equilibrium.
+        r: index of q_r (the coordinate the matching ODEs run along) in the paper's order.
+        inertia, potential_gain, K_v: M_d*, P and the damping of the design.
+        interval: the interval (lower, upper) of q_r the ODEs were solved on [rad] or [m].
+        table: the :class:`~pidpbc_pin.ida.matching.MatchingTable` of their solution.
+        design: the :class:`~pidpbc_pin.ida.design.Design` with every condition checked.
 
     Raises:
         IdaPbcError: the first condition of :func:`~pidpbc_pin.check_idapbc` that fails
@@ -107,6 +105,12 @@ class IDAPBC:
     ``with_setpoint``, ``diagnostics`` (H_d recorded in the trajectory) and
     ``dissipation_rate`` (``simulate(..., record_dissipation=True)`` integrates
     :math:`\\tilde p_a^\\top K_v \\tilde p_a`, so that :math:`H_d(t) + w(t) = H_d(0)`).
+
+    **Defaults** of ``inertia``, ``potential_gain`` and ``damping`` (each one left ``None``):
+    :func:`~pidpbc_pin.ida.matching.default_design`, a deterministic search over a grid of
+    designs of the linearised closed loop (in closed form): the fastest decay up to half the
+    open loop's rate, then the smallest feedback gain. Untuned beyond that: choose them for
+    your robot's torques (:meth:`poles`, :meth:`torque`).
 
     >>> import numpy as np, pidpbc_pin as pp
     >>> ida = pp.IDAPBC(pp.load_model("cart_pole"), np.zeros(2))

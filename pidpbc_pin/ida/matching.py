@@ -132,9 +132,10 @@ class Structure:
         r: index of q_r in the paper's order (0 is the unactuated q_1).
         depends: indices k with dM/dq_k not zero on the samples (at most one in the setting).
         potential: indices k with d^2 V / dq_1 dq_k not zero on the samples.
-        inertia_residual: max over samples and over k != r of |dM/dq_k|_F / |M|_F.
-        potential_residual: max over samples and over k != r of
-            |d^2V/dq_1 dq_k| / max(|grad V|, |Hessian V|) (0 when V_u has no gradient).
+        inertia_residual: max over samples and over k != r of the Frobenius norm of dM/dq_k
+            over that of M.
+        potential_residual: max over samples and over k != r of abs(d^2V/dq_1 dq_k) over the
+            largest entry of grad V and of its Hessian (0 when V has neither).
         worst_inertia, worst_potential: the samples where those are largest (or None).
     """
 
@@ -268,8 +269,9 @@ KAPPAS = np.logspace(-2.0, 0.0, 9)
 DAMPINGS = np.logspace(-3.0, 3.0, 25)
 #: The grid of P relative to |V_p''(q_r*)| (the curvature of V_d along z against that along q_r).
 POTENTIAL_GAINS = np.logspace(-2.0, 0.0, 5)
-#: The default design's decay target, relative to the open loop's rate (|V_p''| / m_11)^(1/2):
-#: among the designs reaching it, the one with the smallest linear feedback gain |K|_F.
+#: The default design's decay target, relative to the open loop's rate sqrt(abs(V_p'') / m_11):
+#: among the designs reaching it, the one with the smallest linear feedback gain (its
+#: Frobenius norm).
 DECAY_TARGET = 0.5
 
 
