@@ -9,6 +9,7 @@ target; H_d against an energy balance along runs on Pinocchio's ``aba``.
 from __future__ import annotations
 
 import doctest
+import re
 from pathlib import Path
 
 import numpy as np
@@ -289,7 +290,14 @@ def test_check_given_domain_says_where() -> None:
     report = pp.check_idapbc(pp.load_model("cart_pole"), domain=(-1.2, 1.2))
     assert not report.holds
     bad = report.failed()[0]
+    assert bad.name == "M_d > 0" and bad.residual < 0
     assert bad.worst_q is not None and 0.3 < abs(bad.worst_q[0]) <= 1.2
+    first = re.search(r"below 0.001 from pole = (-?[\d.]+) rad", bad.message)
+    assert first is not None and 0.45 < abs(float(first.group(1))) < 0.6, bad.message
+    # the default domain stops short of that point: the valid interval the report states
+    default = pp.check_idapbc(pp.load_model("cart_pole"))
+    assert default.holds and default.interval is not None
+    assert 0.45 < default.interval[1] < abs(float(first.group(1)))
 
 
 @pytest.mark.parametrize(

@@ -79,6 +79,7 @@ class Design:
     table: MatchingTable | None = None
     interval: tuple[float, float] | None = None
     requested: tuple[float, float] | None = None
+    range: tuple[float, float] = (0.0, 0.0)
 
     @property
     def holds(self) -> bool:
@@ -237,6 +238,7 @@ def design(
     lo_r, hi_r = robot.default_domain()
     wanted = (float(lo_r[r]), float(hi_r[r])) if domain is None else domain
     d.requested = domain
+    d.range = (float(lo_r[r]), float(hi_r[r]))
     s0 = float(q_star[r])
     if not wanted[0] <= s0 <= wanted[1]:
         raise ConfigurationError(f"domain {wanted} must contain q_r* = {s0:.6g} ({names[r]})")
@@ -336,7 +338,13 @@ def _conditions(
             + (
                 f" of the wanted [{wanted[0]:.4g}, {wanted[1]:.4g}]"
                 if not ok
-                else f" (the {'largest valid interval' if d.requested is None else 'interval'})"
+                else (
+                    " (the domain asked for)"
+                    if d.requested is not None
+                    else f": the largest interval about q_r* in {name}'s range "
+                    f"[{d.range[0]:.4g}, {d.range[1]:.4g}] {unit} where w_r keeps its sign and "
+                    f"the margins of M_d > 0 and V_d minimum stay >= {MARGIN:g}"
+                )
             ),
         )
     )
@@ -353,6 +361,10 @@ def _conditions(
             else f"V_p'(s) / ((s - s*) V_p''(s*)) >= {worst:.3g} (at {name} = "
             f"{table.grid[k]:.4g} {unit})"
         )
+        bad = np.flatnonzero(finite & (m < MARGIN))
+        if len(bad):
+            first = table.grid[bad[np.argmin(np.abs(table.grid[bad] - q_star[r]))]]
+            msg += f"; below {MARGIN:g} from {name} = {first:.4g} {unit} on (nearest q_r*)"
         if key == "V_d minimum":
             hess = _vd_hessian_min(robot, q_star, r, Md)
             ok = ok and hess > 0
