@@ -337,3 +337,25 @@ def test_furuta_verdicts() -> None:
 def test_docstring_examples(module: object) -> None:
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)  # type: ignore[arg-type]
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_bad_input_names_the_cause() -> None:
+    robot = pp.load_model("cart_pole")
+    q = np.zeros(2)
+    with pytest.raises(pp.ConfigurationError, match="positive definite"):
+        pp.IDAPBC(robot, q, inertia=[[1.0, 2.0], [2.0, 1.0]])
+    with pytest.raises(pp.ConfigurationError, match="symmetric"):
+        pp.IDAPBC(robot, q, inertia=[[1.0, 0.5], [0.0, 1.0]])
+    with pytest.raises(pp.ConfigurationError, match="damping"):
+        pp.IDAPBC(robot, q, damping=-1.0)
+    with pytest.raises(pp.ConfigurationError, match="potential_gain"):
+        pp.IDAPBC(robot, q, potential_gain=[1.0, 2.0])
+    with pytest.raises(pp.ConfigurationError, match="must contain q_r"):
+        pp.IDAPBC(robot, q, domain=(0.1, 0.3))
+    with pytest.raises(pp.ConfigurationError, match="lower < upper"):
+        pp.IDAPBC(robot, q, domain=(0.3, -0.3))
+    with pytest.raises(pp.IdaPbcError, match="equilibrium") as info:
+        pp.IDAPBC(robot, [0.3, 0.0])
+    assert info.value.condition == "equilibrium"
+    report = pp.check_idapbc(robot, [0.3, 0.0])
+    assert report.failed()[0].name == "equilibrium" and report.failed()[0].residual > 0.1
