@@ -426,7 +426,7 @@ def solve(
 
     Returns the table on the part of ``interval`` reached and that part (lower, upper): the
     integration in each direction stops where :math:`w_r` vanishes (the ODE is singular
-    there) or m_d11 leaves the finite numbers.
+    there; the table then ends 98 % of the way from q_r* to that point).
     """
     s0 = float(q_star[r])
     n = robot.n
