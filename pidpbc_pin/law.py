@@ -18,7 +18,8 @@ order q = (q_u, q_a) by :func:`gather`), with :math:`X = m_{aa}^{-1} m_{au}` and
     \\ \\text{(eq. (16) [bfS])},\\qquad
     \\dot X = m_{aa}^{-1}(\\dot m_{au} - \\dot m_{aa} X),\\ \\dot M = C + C^\\top
 
-(both in :func:`drift_and_gain`), and the torque of eq. (14) [bark] (:func:`exact_torque`)
+(both in :func:`drift_and_gain`; K by :func:`gain`, which :func:`gain_many` shares), and the
+torque of eq. (14) [bark] (:func:`exact_torque`)
 
 .. math::
 
@@ -37,7 +38,9 @@ allocates once a call, so the loop over the states allocates nothing. The entry 
 :func:`torque` (one state), :func:`field` / :func:`field_many` (the closed loop on the model,
 one state / the rows of a stack), :func:`tick` / :func:`held_tick` (the sampled-data PID),
 :func:`filtered` / :func:`filtered_many`, :func:`evaluate_many` (every term at N states: the
-recorded signals, ``nonlinear_gain``, ``derivative_drift``, ``y_d``), :func:`model_acceleration`
+recorded signals, ``nonlinear_gain``, ``derivative_drift``, ``y_d``), :func:`gain_many` (K and
+det K at a stack from its gain-independent parts: the analysis' sample banks),
+:func:`model_acceleration`
 and the LQR baseline's :func:`lqr_torque` / :func:`lqr_field` / :func:`lqr_field_many`
 (whose acceleration is :func:`acceleration`, the same as the PID-PBC's).
 
@@ -75,6 +78,9 @@ __all__ = [
     "exact_torque",
     "field",
     "field_many",
+    "gain",
+    "gain_many",
+    "gamma_times",
     "filtered",
     "filtered_many",
     "filtered_torque",
@@ -343,6 +349,33 @@ def output(v, s, ka, ku, w):
 
 
 @_step
+def gamma_times(X, R, ka, kd, GY):
+    """GY = Gamma R, Gamma = [(k_a - k_u) X, k_a I] (eq. (13) [yd1]), ``kd`` = k_a - k_u, for
+    R (n, r) and X (m, >= s) whose first s columns are m_aa^-1 m_au; GY (m, r)."""
+    m, r = GY.shape
+    s = R.shape[0] - m
+    for i in range(m):
+        for j in range(r):
+            acc = ka * R[s + i, j]
+            for k in range(s):
+                acc += kd * X[i, k] * R[k, j]
+            GY[i, j] = acc
+
+
+@_step
+def gain(GY, ke, P, at_kd, K):
+    """K = k_e I + K_D Gamma Y (eq. (15) [bark0]) from GY = Gamma Y (m, >= m), K_D row by row
+    at ``P[at_kd:]``."""
+    m = K.shape[0]
+    for i in range(m):
+        for j in range(m):
+            acc = ke if i == j else 0.0
+            for p in range(m):
+                acc += P[at_kd + i * m + p] * GY[p, j]
+            K[i, j] = acc
+
+
+@_step
 def drift_and_gain(v, s, cancel, ke, ka, ku, P, w):
     """K = k_e I + K_D Gamma M^-1 G (eq. (15) [bark0]) and S = K_D (Gamma qdd_0 + (k_a - k_u)
     Xdot qdot_u) (eq. (16) [bfS]) from [Y | qdd_0] = M^-1 [G | r] (one :func:`solve`)."""
@@ -373,19 +406,10 @@ def drift_and_gain(v, s, cancel, ke, ka, ku, P, w):
         for j in range(m):
             R[i, j] = 1.0 if i == s + j else 0.0
     solve(A, R)
-    for i in range(m):
-        for j in range(m + 1):
-            acc = ka * R[s + i, j]
-            for k in range(s):
-                acc += kd * XA[i, k] * R[k, j]
-            GY[i, j] = acc
+    gamma_times(XA, R, ka, kd, GY)
+    gain(GY, ke, P, at_kd, K)
     for i in range(m):
         Si = 0.0
-        for j in range(m):
-            acc = ke if i == j else 0.0
-            for p in range(m):
-                acc += P[at_kd + i * m + p] * GY[p, j]
-            K[i, j] = acc
         for p in range(m):
             Si += P[at_kd + i * m + p] * (GY[p, m] + kd * Xdv[p])
         S[i] = Si
@@ -578,6 +602,22 @@ def field_many(MU, C, G, X, P, out, ok):
     tau = np.empty(n - s)
     for k in range(X.shape[0]):
         ok[k] = _field_at(MU[k], C[k], G[k], X[k], P, w, spring, tau, out[k])
+
+
+@_entry
+def gain_many(X, Y, P, K, det):
+    """K(q_u) of eq. (15) [bark0] and det K at the rows of the stacks X = m_aa^-1 m_au
+    (N, m, s) and Y = M^-1 G (N, n, m) (the gain-independent parts, e.g. Y of
+    :func:`evaluate_many`), for the gains of P (:func:`pack`), into K (N, m, m) and det (N,)."""
+    N, m = K.shape[0], K.shape[1]
+    GY = np.empty((m, m))
+    B = np.empty((m, m))
+    none = np.empty((m, 0))
+    for k in range(N):
+        gamma_times(X[k], Y[k], P[3], P[3] - P[4], GY)
+        gain(GY, P[2], P, HEAD + 2 * m * m, K[k])
+        B[:, :] = K[k]
+        det[k] = solve(B, none)
 
 
 def evaluate_outputs(N: int, n: int, m: int) -> tuple[np.ndarray, ...]:
