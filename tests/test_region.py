@@ -44,12 +44,10 @@ def test_vectorised_conditions_equal_the_controllers(which, request):
     ctrl = request.getfixturevalue(which)
     robot, g = ctrl.robot, ctrl.gains
     qs = np.random.default_rng(3).uniform(*robot.default_domain(), size=(24, robot.n))
-    bank = _Bank(robot, qs)
-    det = bank.gain_det(g.ke, g.ka, g.ku, ctrl.KD)
-    ratio = bank.inertia_ratio(g.ke, g.ka, g.ku, ctrl.KD)
-    Vd = bank.potential(
-        g.ke, g.ka, g.ku, ctrl.KI, ctrl.q_star[robot.s :], ctrl.coupling_potential_star
-    )
+    bank = _Bank(robot, qs, ctrl.q_star)
+    det = bank.gain(g, ctrl.KD)[1]
+    ratio = bank.inertia_ratio(g, ctrl.KD)
+    Vd = bank.potential(g, ctrl.KI)
     for k, q in enumerate(qs):
         assert abs(det[k] - ctrl.det_gain(q)) <= TOL_BANK * abs(ctrl.det_gain(q)), (which, q)
         w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
@@ -64,7 +62,8 @@ def test_potential_along_a_segment_equals_the_quadrature_from_zero(which, reques
     path independent) against ctrl.desired_potential, whose V_N integrates from 0."""
     ctrl = request.getfixturevalue(which)
     q = ctrl.q_star + np.random.default_rng(5).uniform(-0.8, 0.8, ctrl.robot.n)
-    points, values = _segment_potential(ctrl, q, SEGMENT_POINTS)
+    points, values = _segment_potential(ctrl, q[None], SEGMENT_POINTS)
+    points, values = points[0], values[0]
     assert points.shape == (SEGMENT_POINTS - 1, ctrl.robot.n)
     ref = np.array([ctrl.desired_potential(p) for p in points])
     np.testing.assert_allclose(values, ref, rtol=1e-10, atol=1e-12)

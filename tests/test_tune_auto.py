@@ -121,22 +121,12 @@ def test_the_banked_torque_is_the_laws():
     rng = np.random.default_rng(0)
     qs = rng.uniform(-0.5, 0.5, size=(12, 4))
     ws = _unit_directions(rng, 12, 4)
-    bank = _Bank(crane, qs)
+    bank = _Bank(crane, qs, np.zeros(4))
     g = pp.Gains(ke=1.0, ka=1.0, ku=2.0, KP=1.0, KI=2.0, KD=0.3)
     for cancel in (True, False):
         ctrl = pp.PIDPBC(crane, g, np.zeros(4), cancel_potential=cancel)
-        tb = _TorqueBank(crane, bank, ws, cancel)
-        c, beta, gamma = tb.coefficients(
-            g.ke,
-            g.ka,
-            g.ku,
-            ctrl.KP,
-            ctrl.KI,
-            ctrl.KD,
-            ctrl.q_star[2:],
-            ctrl.coupling_potential_star,
-            ctrl.potential_slope,
-        )
+        tb = _TorqueBank(crane, bank, ws, cancel, ctrl.q_star)
+        c, beta, gamma = tb.coefficients(g, ctrl.KP, ctrl.KI, ctrl.KD)
         for k in range(12):
             for a in (0.0, 0.8, 3.1):
                 law = ctrl.static_torque(qs[k], a * ws[k])
@@ -271,12 +261,12 @@ def test_mass_matrices_stack_is_mass_matrix_per_row(name):
 
 
 def test_members_at_rest_is_member(paper):
-    """The vectorised membership at rest of the region's samples against the one-at-a-time
-    segment test of RegionEstimate.contains."""
+    """The membership at rest of many configurations at once (the region's samples) against
+    RegionEstimate.contains one at a time (which also checks the domain and finiteness)."""
     roa = pp.region_of_attraction(paper, {"pendulum": (-0.3, 0.9)}, samples=256)
     lev = roa._member.__self__
     qs = np.random.default_rng(4).uniform([-0.3, -1.0], [0.9, 1.0], size=(120, 2))
-    fast = lev.members_at_rest(qs)
+    fast = lev.members(qs)
     slow = np.array([roa.contains(q) for q in qs])
     assert fast.any() and not fast.all()
     np.testing.assert_array_equal(fast, slow)

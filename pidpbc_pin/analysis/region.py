@@ -54,7 +54,7 @@ from ..reports import Result, domain_text, evidence, evidence_text
 from ._types import Box, DomainLike
 
 if TYPE_CHECKING:
-    from ..controller import PIDPBC
+    from ..controller import PIDPBC, Gains
     from ..protocols import SeedLike
     from ..robot import Robot
     from ..simulation import Controller
@@ -111,74 +111,73 @@ class QuadraticLyapunov(Protocol):
 
 # ---------------------------------------------------------------------------- sample bank
 class _Bank:
-    """Gain-independent quantities of a robot at seeded configurations ``qs`` (N, n):
-    the blocks of M(q_u), V_u(q_u) and V_N(q_u), from which K(q_u), M_d(q_u) and V_d(q) of
-    any gains follow by a few vectorised products (eq. (15) [bark0], (32) [mdph], (34) [vdph])."""
+    """Gain-independent quantities of a robot at seeded configurations ``qs`` (N, n): M(q_u)
+    and its blocks and, given q*, V_u(q_u) and V_N(q_u) (a quadrature each; A5 and A7 need M
+    alone). From them K(q_u) of any gains (by the law, :func:`pidpbc_pin.law.gain_many`,
+    eq. (15) [bark0]), M_d(q_u) (eq. (32) [mdph]) and V_d(q) (eq. (34) [vdph]) follow by a
+    few vectorised products."""
 
-    def __init__(self, robot: Robot, qs: np.ndarray, potentials: bool = True) -> None:
-        s, m = robot.s, robot.m
-        N = len(qs)
-        self.qs = qs
-        self.s, self.m = s, m
-        Ms = robot.mass_matrices(qs) if N else np.empty((0, robot.n, robot.n))
-        # V_u and V_N (a quadrature each) only when asked: A5 and A7 need M alone
-        self.Vu = np.zeros(N)
-        self.VN = np.zeros((N, m))
-        if potentials:
-            for k, q in enumerate(qs):
-                self.Vu[k] = robot.unactuated_potential(q[:s]) if s else 0.0
-                self.VN[k] = robot.coupling_potential(q[:s])
-        self.M = Ms
-        self.mau = Ms[:, s:, :s]
-        self.maa = Ms[:, s:, s:]
+    def __init__(self, robot: Robot, qs: np.ndarray, q_star: np.ndarray | None = None) -> None:
+        s, m, n = robot.s, robot.m, robot.n
+        self.qs, self.s, self.m = qs, s, m
+        M = robot.mass_matrices(qs) if len(qs) else np.empty((0, n, n))
+        self.mau, self.maa = M[:, s:, :s], M[:, s:, s:]
         self.X = np.linalg.solve(self.maa, self.mau)  # m_aa^-1 m_au, (N, m, s)
-        XT = np.swapaxes(self.X, 1, 2)
         self.W = np.swapaxes(self.mau, 1, 2) @ self.X  # m_au^T m_aa^-1 m_au, (N, s, s)
-        self.mus = Ms[:, :s, :s] - self.W
-        self.XT = XT
-        self.P1 = np.linalg.inv(self.maa)
-        self.P2 = self.X @ np.linalg.solve(self.mus, XT)  # X mus^-1 X^T, (N, m, m)
-        self.qa = qs[:, s:]
+        self.mus = M[:, :s, :s] - self.W
+        if q_star is not None:
+            self.Vu = np.array([robot.unactuated_potential(q[:s]) if s else 0.0 for q in qs])
+            VN = np.array([robot.coupling_potential(q[:s]) for q in qs]).reshape(len(qs), m)
+            self.dqa = qs[:, s:] - q_star[s:]
+            self.dVN = VN - robot.coupling_potential(q_star[:s])
+        self.M = np.ascontiguousarray(M)
+        self._order = np.arange(n)  # the law reads M in the paper's order (index i -> i)
 
-    def gain_det(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
-        """det K(q_u) of eq. (15) [bark0] at every sample, (N,)."""
-        K = ke * np.eye(self.m) + KD @ (ka * self.P1 + ku * self.P2)
-        return np.linalg.det(K)
+    @functools.cached_property
+    def Y(self) -> np.ndarray:
+        """M^-1 G at every sample, (N, n, m), by the law (:func:`pidpbc_pin.law.evaluate_many`
+        with the velocity, gravity and z1 zero)."""
+        (N, n), m = self.qs.shape, self.m
+        zero, zn = np.zeros((m, m)), np.zeros((N, n))
+        P = law.pack(self.s, False, 1.0, 1.0, 0.0, 0.0, 0.0, zero, zero, zero, self._order)
+        out = law.evaluate_outputs(N, n, m)
+        law.load()
+        law.evaluate_many(self.M, self.M[:1], zn, zn, zn, np.zeros((N, m)), P, False, out)
+        return out[4]
 
-    def desired_inertia(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
+    def gain(self, g: Gains, KD: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K(q_u), det K(q_u)) of eq. (15) [bark0] at every sample, (N, m, m) and (N,)
+        (:func:`pidpbc_pin.law.gain_many`)."""
+        N, m = len(self.qs), self.m
+        zero = np.zeros((m, m))
+        P = law.pack(self.s, False, g.ke, g.ka, g.ku, 0.0, 0.0, zero, zero, KD, self._order)
+        K, det = np.empty((N, m, m)), np.empty(N)
+        law.gain_many(np.ascontiguousarray(self.X), self.Y, P, K, det)
+        return K, det
+
+    def desired_inertia(self, g: Gains, KD: np.ndarray) -> np.ndarray:
         """M_d(q_u) of eq. (32) [mdph] at every sample, (N, n, n)."""
-        A = ke * ku * self.mus + ke * ka * self.W + (ka - ku) ** 2 * (self.XT @ KD @ self.X)
+        ke, ka, ku = g.ke, g.ka, g.ku
+        XT = self.X.swapaxes(1, 2)
+        A = ke * ku * self.mus + ke * ka * self.W + (ka - ku) ** 2 * (XT @ KD @ self.X)
         B = ke * ka * self.mau + ka * (ka - ku) * (KD @ self.X)
         D = ke * ka * self.maa + ka**2 * KD
-        return np.concatenate(
-            [np.concatenate([A, np.swapaxes(B, 1, 2)], axis=2), np.concatenate([B, D], axis=2)],
-            axis=1,
-        )
+        return np.block([[A, B.swapaxes(1, 2)], [B, D]])
 
-    def inertia_ratio(self, ke: float, ka: float, ku: float, KD: np.ndarray) -> np.ndarray:
+    def inertia_ratio(self, g: Gains, KD: np.ndarray) -> np.ndarray:
         """min eig(M_d) / max |eig(M_d)| of eq. (32) [mdph] at every sample, (N,)."""
-        A = ke * ku * self.mus + ke * ka * self.W + (ka - ku) ** 2 * (self.XT @ KD @ self.X)
-        B = ke * ka * self.mau + ka * (ka - ku) * (KD @ self.X)
-        D = ke * ka * self.maa + ka**2 * KD
-        Md = np.concatenate(
-            [np.concatenate([A, np.swapaxes(B, 1, 2)], axis=2), np.concatenate([B, D], axis=2)],
-            axis=1,
-        )
-        w = np.linalg.eigvalsh(Md)
+        w = np.linalg.eigvalsh(self.desired_inertia(g, KD))
         return w[:, 0] / np.maximum(np.abs(w).max(axis=1), 1e-300)
 
-    def potential(
-        self,
-        ke: float,
-        ka: float,
-        ku: float,
-        KI: np.ndarray,
-        qa_star: np.ndarray,
-        VN_star: np.ndarray,
-    ) -> np.ndarray:
+    def integral(self, g: Gains) -> np.ndarray:
+        """z_1 on its invariant (eq. (24) [z11]) at every sample, (N, m):
+        k_a (q_a - q_a*) + (k_a - k_u)(V_N(q_u) - V_N(q_u*))."""
+        return g.ka * self.dqa + (g.ka - g.ku) * self.dVN
+
+    def potential(self, g: Gains, KI: np.ndarray) -> np.ndarray:
         """V_d(q) of eq. (34) [vdph] at every sample, (N,)."""
-        w = ka * (self.qa - qa_star) + (ka - ku) * (self.VN - VN_star)
-        return ke * ku * self.Vu + 0.5 * np.einsum("ki,ij,kj->k", w, KI, w)
+        w = self.integral(g)
+        return g.ke * g.ku * self.Vu + 0.5 * np.einsum("ki,ij,kj->k", w, KI, w)
 
 
 class _TorqueBank:
@@ -199,64 +198,53 @@ class _TorqueBank:
     :math:`a = \\ddot q_{0,a}`, :math:`b = X \\ddot q_{0,u} + \\dot X \\dot q_u`, both a
     constant plus a quadratic form in the velocity (:math:`C(q, \\dot q)\\dot q`,
     :math:`\\dot X \\dot q_u`). a and b are read off the law's own S
-    (:func:`pidpbc_pin.law.evaluate_many`) with (k_a, k_u, K_D) = (1, 1, I) and
-    (0, -1, I), at v = 0 and v = w. Without cancellation the actuated gravity stays in
-    :math:`\\ddot q_0` and :math:`K_I z_1^\\star = -k_e s_a`.
+    (:func:`pidpbc_pin.law.evaluate_many` on the stack of samples) with (k_a, k_u, K_D) =
+    (1, 1, I) and (0, -1, I), at v = 0 and v = w. Without cancellation the actuated gravity
+    stays in :math:`\\ddot q_0` and :math:`K_I z_1^\\star = -k_e s_a`, s_a = grad V_a(q*).
     """
 
-    def __init__(self, robot: Robot, bank: _Bank, ws: np.ndarray, cancel: bool) -> None:
+    def __init__(
+        self, robot: Robot, bank: _Bank, ws: np.ndarray, cancel: bool, q_star: np.ndarray
+    ) -> None:
         s, m, n = robot.s, robot.m, robot.n
         N = len(bank.qs)
         self.bank, self.ws, self.cancel = bank, ws, cancel
-        eye, zero = np.eye(m), np.zeros(n)
-        self.a0, self.a2 = np.empty((N, m)), np.empty((N, m))
-        self.b0, self.b2 = np.empty((N, m)), np.empty((N, m))
-        self.gVa = np.empty((N, m))
+        eye = np.eye(m)
         # the law's parameters at (k_a, k_u, K_D) = (1, 1, I) and (0, -1, I): S = a and b
         packs = [
             law.pack(s, cancel, 1.0, ka, ku, 0.0, 0.0, eye, eye, eye, robot.velocity_index)
             for ka, ku in ((1.0, 1.0), (0.0, -1.0))
         ]
         law.load()
-        for k, (q, w) in enumerate(zip(bank.qs, ws, strict=True)):
-            out = []
-            for v in (zero, w):
-                Mu, C, gp, spring = robot.pinocchio_terms(q, v)
-                for P in packs:
-                    res = law.evaluate_outputs(1, n, m)
-                    law.evaluate_many(
-                        Mu[None], C[None], gp[None], spring[None], v[None],
-                        np.zeros((1, m)), P, True, res,
-                    )  # fmt: skip
-                    out.append(res[8][0])
-            self.a0[k], self.b0[k] = out[0], out[1]
-            self.a2[k], self.b2[k] = out[2] - out[0], out[3] - out[1]
-            self.gVa[k] = robot.potential_gradient(q)[s:]
+        S = []
+        for V in (np.zeros((N, n)), ws):
+            terms = [
+                [np.array(a) for a in robot.pinocchio_terms(q, v)]
+                for q, v in zip(bank.qs, V, strict=True)
+            ]
+            MU, C, G, SPR = (np.array([t[i] for t in terms]) for i in range(4))
+            for P in packs:
+                out = law.evaluate_outputs(N, n, m)
+                law.evaluate_many(MU, C, G, SPR, V, np.zeros((N, m)), P, True, out)
+                S.append(out[8])
+        self.a0, self.b0 = S[0], S[1]
+        self.a2, self.b2 = S[2] - S[0], S[3] - S[1]
+        self.gVa = np.array([robot.potential_gradient(q)[s:] for q in bank.qs])
+        self.s_a = robot.potential_gradient(q_star)[s:]
         self.yw = np.einsum("kij,kj->ki", bank.X, ws[:, :s])  # X w_u, (N, m)
         self.wa = ws[:, s:]
 
     def coefficients(
-        self,
-        ke: float,
-        ka: float,
-        ku: float,
-        KP: np.ndarray,
-        KI: np.ndarray,
-        KD: np.ndarray,
-        qa_star: np.ndarray,
-        VN_star: np.ndarray,
-        s_a: np.ndarray,
+        self, g: Gains, KP: np.ndarray, KI: np.ndarray, KD: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(c, beta, gamma), each (N, m): tau(alpha) = c + beta alpha + gamma alpha^2."""
-        b = self.bank
-        m = b.m
-        K = ke * np.eye(m) + KD @ (ka * b.P1 + ku * b.P2)
-        z1 = ka * (b.qa - qa_star) + (ka - ku) * (b.VN - VN_star)
-        r0 = z1 @ KI.T + (ka * self.a0 + (ka - ku) * self.b0) @ KD.T
+        ka, kd = g.ka, g.ka - g.ku
+        K, _ = self.bank.gain(g, KD)
+        r0 = self.bank.integral(g) @ KI.T + (ka * self.a0 + kd * self.b0) @ KD.T
         if not self.cancel:
-            r0 = r0 - ke * s_a
-        r1 = (ka * self.wa + (ka - ku) * self.yw) @ KP.T
-        r2 = (ka * self.a2 + (ka - ku) * self.b2) @ KD.T
+            r0 = r0 - g.ke * self.s_a
+        r1 = (ka * self.wa + kd * self.yw) @ KP.T
+        r2 = (ka * self.a2 + kd * self.b2) @ KD.T
         sol = np.linalg.solve(K, np.stack([r0, r1, r2], axis=2))  # (N, m, 3)
         c = -sol[:, :, 0] + (self.gVa if self.cancel else 0.0)
         return c, -sol[:, :, 1], -sol[:, :, 2]
@@ -562,9 +550,41 @@ class RegionEstimate(Result):
 
 
 # ---------------------------------------------------------------------------- PID-PBC
+def _segment_potential(
+    ctrl: PIDPBC, qs: np.ndarray, k: int = SEGMENT_POINTS
+) -> tuple[np.ndarray, np.ndarray]:
+    """The k - 1 interior points t = j/k of the segments from q* to each row of qs, (N, k - 1,
+    n), and V_d there, (N, k - 1).
+
+    V_N along a segment is integrated from q_u* (path independent under A6):
+    :math:`V_N(p_u(t)) = V_N(q_u^\\star) + \\int_0^t m_{aa}^{-1} m_{au}(p_u(\\tau))
+    (q_u - q_u^\\star)\\,d\\tau`, by 4-point Gauss-Legendre on each of the k pieces (4 (k - 1)
+    mass matrices a segment, in one :class:`_Bank`, instead of a quadrature from 0 at every
+    point).
+    """
+    robot, g = ctrl.robot, ctrl.gains
+    s, n, m = robot.s, robot.n, robot.m
+    N = len(qs)
+    q_star = np.asarray(ctrl.q_star, dtype=float)
+    dq = qs - q_star  # (N, n)
+    nodes, weights = np.polynomial.legendre.leggauss(4)
+    a, b = np.arange(k - 1) / k, np.arange(1, k) / k  # the pieces, (k - 1,)
+    t = a[:, None] + (b - a)[:, None] * (nodes + 1.0) / 2.0  # (k - 1, 4)
+    nodes_q = q_star + t.reshape(1, -1, 1) * dq[:, None, :]  # (N, 4 (k - 1), n)
+    X = _Bank(robot, nodes_q.reshape(-1, n)).X.reshape(N, k - 1, 4, m, s)
+    f = np.einsum("cjpms,cs->cjpm", X, dq[:, :s])
+    steps = np.einsum("cjpm,p->cjm", f, weights) * ((b - a) / 2.0)[None, :, None]
+    dVN = np.cumsum(steps, axis=1)  # V_N - V_N(q_u*), (N, k - 1, m)
+    points = q_star + b.reshape(1, -1, 1) * dq[:, None, :]  # (N, k - 1, n)
+    Vu = np.array([robot.unactuated_potential(p[:s]) for p in points.reshape(-1, n)])
+    w = g.ka * (points[:, :, s:] - q_star[s:]) + (g.ka - g.ku) * dVN
+    Vd = g.ke * g.ku * Vu.reshape(N, k - 1) + 0.5 * np.einsum("cji,ik,cjk->cj", w, ctrl.KI, w)
+    return points, Vd
+
+
 class _PidpbcLevel:
-    """Evaluation of the PID-PBC conditions and H_d for one controller (exact values, one
-    configuration at a time, for refinement and membership)."""
+    """Evaluation of the PID-PBC conditions and H_d for one controller, for refinement,
+    membership and drawing."""
 
     def __init__(self, ctrl: PIDPBC, det_margin: float) -> None:
         self.ctrl = ctrl
@@ -573,7 +593,6 @@ class _PidpbcLevel:
         self.level = -np.inf  # set once the level is known
         self.samples_ok: np.ndarray = np.zeros(0, dtype=bool)
         self.samples_Vd: np.ndarray = np.zeros(0)
-        self.inner: _Bank | None = None  # the interior samples' bank, once computed
 
     def det_ratio(self, q: np.ndarray) -> float:
         return self.ctrl.det_gain(q) / self.det_star
@@ -582,52 +601,29 @@ class _PidpbcLevel:
         w = np.linalg.eigvalsh(self.ctrl.desired_inertia(q))
         return float(w[0] / max(abs(w).max(), 1e-300))
 
-    def good(self, q: np.ndarray) -> bool:
-        return self.det_ratio(q) > self.det_margin and self.md_ratio(q) > MD_TOLERANCE
+    def good(self, qs: np.ndarray) -> np.ndarray:
+        """A5 (with the margin) and A7 at every row of qs (..., n), (...) bools."""
+        ctrl = self.ctrl
+        flat = qs.reshape(-1, ctrl.robot.n)
+        bank = _Bank(ctrl.robot, flat)
+        det_r = bank.gain(ctrl.gains, ctrl.KD)[1] / self.det_star
+        md_r = bank.inertia_ratio(ctrl.gains, ctrl.KD)
+        return ((det_r > self.det_margin) & (md_r > MD_TOLERANCE)).reshape(qs.shape[:-1])
+
+    def members(self, qs: np.ndarray, vs: np.ndarray | None = None) -> np.ndarray:
+        """(q, v) in the certified set at every row (v = 0 by default), (N,) bools: H_d <=
+        level, and the segment q* -> q (at :data:`SEGMENT_POINTS` points) where V_d <=
+        level and A5, A7 hold (see RegionEstimate.contains)."""
+        if len(qs) == 0:
+            return np.zeros(0, dtype=bool)
+        vs = np.zeros_like(qs) if vs is None else vs
+        points, Vd = _segment_potential(self.ctrl, qs)
+        H = np.array([self.ctrl.lyapunov(q, v) for q, v in zip(qs, vs, strict=True)])
+        own = self.good(qs) & (H <= self.level)
+        return own & np.all((Vd <= self.level) & self.good(points), axis=1)
 
     def member(self, q: np.ndarray, v: np.ndarray) -> bool:
-        """(q, v) in the certified set: H_d <= level, and the segment q* -> q where V_d <=
-        level and A5, A7 hold (see RegionEstimate.contains)."""
-        if not self.good(q) or self.ctrl.lyapunov(q, v) > self.level:
-            return False
-        points, Vd_seg = _segment_potential(self.ctrl, q, SEGMENT_POINTS)
-        return bool(np.all(Vd_seg <= self.level) and all(self.good(p) for p in points))
-
-    def members_at_rest(self, qs: np.ndarray) -> np.ndarray:
-        """:meth:`member` at rest for many configurations at once, (N,) bools: the same
-        segment test (V_d by the same 4-point Gauss-Legendre pieces of V_N, A5 and A7 at the
-        same points), with the mass matrices of all points in one :class:`_Bank`."""
-        ctrl = self.ctrl
-        robot, g = ctrl.robot, ctrl.gains
-        s, n, k = robot.s, robot.n, SEGMENT_POINTS
-        N = len(qs)
-        if N == 0:
-            return np.zeros(0, dtype=bool)
-        q_star = np.asarray(ctrl.q_star, dtype=float)
-        dq = qs - q_star  # (N, n)
-        nodes, weights = np.polynomial.legendre.leggauss(4)
-        j = np.arange(1, k)
-        a, b = (j - 1) / k, j / k  # the pieces, (k - 1,)
-        t = a[:, None] + (b - a)[:, None] * (nodes[None, :] + 1.0) / 2.0  # (k - 1, 4)
-        pts = q_star + t.reshape(1, -1, 1) * dq[:, None, :]  # (N, 4 (k - 1), n)
-        nodes_bank = _Bank(robot, pts.reshape(-1, n), potentials=False)
-        X = nodes_bank.X.reshape(N, (k - 1) * 4, robot.m, s)
-        f = np.einsum("cpms,cs->cpm", X, dq[:, :s]).reshape(N, k - 1, 4, robot.m)
-        steps = np.einsum("cjnm,n->cjm", f, weights) * ((b - a) / 2.0)[None, :, None]
-        VN = ctrl.coupling_potential_star + np.cumsum(steps, axis=1)  # (N, k - 1, m)
-        seg = q_star + b.reshape(1, -1, 1) * dq[:, None, :]  # (N, k - 1, n)
-        flat = seg.reshape(-1, n)
-        Vu = np.array([robot.unactuated_potential(q[:s]) for q in flat]).reshape(N, k - 1)
-        w = g.ka * (seg[:, :, s:] - q_star[s:]) + (g.ka - g.ku) * (
-            VN - ctrl.coupling_potential_star
-        )
-        Vd = g.ke * g.ku * Vu + 0.5 * np.einsum("cji,ik,cjk->cj", w, ctrl.KI, w)
-        seg_bank = _Bank(robot, flat, potentials=False)
-        det_r = seg_bank.gain_det(g.ke, g.ka, g.ku, ctrl.KD).reshape(N, k - 1) / self.det_star
-        md_r = seg_bank.inertia_ratio(g.ke, g.ka, g.ku, ctrl.KD).reshape(N, k - 1)
-        ok_seg = (Vd <= self.level) & (det_r > self.det_margin) & (md_r > MD_TOLERANCE)
-        own = np.array([self.good(q) and ctrl.lyapunov(q, 0 * q) <= self.level for q in qs])
-        return own & ok_seg.all(axis=1)
+        return bool(self.members(q[None], v[None])[0])
 
     def draw(
         self, g: np.random.Generator, box: tuple[np.ndarray, np.ndarray]
@@ -636,9 +632,9 @@ class _PidpbcLevel:
         ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there."""
         ctrl, level = self.ctrl, self.level
         target = g.uniform(box[0], box[1])
-        points, vals = _segment_potential(ctrl, target, SEGMENT_POINTS)
-        ok = [bool(val <= level) and self.good(p) for p, val in zip(points, vals, strict=True)]
-        prefix = ok.index(False) if False in ok else len(ok)
+        points, Vd = _segment_potential(ctrl, target[None])
+        ok = (Vd[0] <= level) & self.good(points[0])
+        prefix = int(np.argmin(ok)) if not ok.all() else len(ok)
         if prefix == 0:
             return None
         q = ctrl.q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - ctrl.q_star)
@@ -655,21 +651,33 @@ class _PidpbcLevel:
         return q, v
 
 
-def _gains_at(ctrl: PIDPBC) -> tuple[float, float, float, np.ndarray, np.ndarray]:
-    g = ctrl.gains
-    return g.ke, g.ka, g.ku, ctrl.KI, ctrl.KD
-
-
-def _refine_boundary(
-    ctrl: PIDPBC, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, face: int
-) -> np.ndarray:
-    """Minimise V_d over one face of the box from a sample on it (L-BFGS-B)."""
+def _minimise(
+    f: Callable[[np.ndarray], float],
+    x0: np.ndarray,
+    method: str,
+    bounds: list[tuple[float | None, float | None]] | None = None,
+    constraint: Callable[[np.ndarray], float] | None = None,
+) -> np.ndarray | None:
+    """x from a local minimisation of f from x0 (``scipy.optimize.minimize``, 60 iterations)
+    with ``constraint(x) >= 0``; None where scipy fails. Counted on the progress bar."""
     _progress.advance()
     from scipy.optimize import minimize
 
-    i = face // 2
-    free = np.array([j for j in range(len(lo)) if j != i], dtype=int)
-    if free.size == 0:
+    cons = () if constraint is None else [{"type": "ineq", "fun": constraint}]
+    try:
+        res = minimize(
+            f, x0, method=method, bounds=bounds, constraints=cons, options={"maxiter": 60}
+        )
+    except (ValueError, np.linalg.LinAlgError, PidPbcError):  # pragma: no cover
+        return None
+    return np.asarray(res.x, dtype=float).copy()
+
+
+def _refine_boundary(ctrl: PIDPBC, box: Box, q0: np.ndarray, face: int) -> np.ndarray:
+    """Minimise V_d over one face of the box from a sample on it (L-BFGS-B)."""
+    lo, hi = box
+    free = np.arange(len(lo)) != face // 2
+    if not free.any():
         return q0
 
     def full(x: np.ndarray) -> np.ndarray:
@@ -677,153 +685,34 @@ def _refine_boundary(
         q[free] = x
         return q
 
-    res = minimize(
-        lambda x: ctrl.desired_potential(full(x)),
-        q0[free],
-        method="L-BFGS-B",
-        bounds=list(zip(lo[free], hi[free], strict=True)),
-        options={"maxiter": 60},
-    )
-    return full(np.asarray(res.x))
+    bounds = list(zip(lo[free], hi[free], strict=True))
+    x = _minimise(lambda x: ctrl.desired_potential(full(x)), q0[free], "L-BFGS-B", bounds)
+    return q0 if x is None else full(x)
 
 
-def _refine_bad(
-    lev: _PidpbcLevel, lo: np.ndarray, hi: np.ndarray, q0: np.ndarray, which: str
-) -> np.ndarray:
+def _refine_bad(lev: _PidpbcLevel, box: Box, q0: np.ndarray, which: str) -> np.ndarray:
     """Minimise V_d over the set where ``which`` (A5 or A7) fails, from a sample in it
     (SLSQP); returns q0 when the minimiser leaves the set (by more than 1e-9)."""
-    _progress.advance()
-    from scipy.optimize import minimize
 
-    ctrl = lev.ctrl
-    if which == "A5":
-
-        def cons(q: np.ndarray) -> float:
+    def cons(q: np.ndarray) -> float:
+        if which == "A5":
             return lev.det_margin - lev.det_ratio(q)
-    else:
+        return MD_TOLERANCE - lev.md_ratio(q)
 
-        def cons(q: np.ndarray) -> float:
-            return MD_TOLERANCE - lev.md_ratio(q)
-
-    try:
-        res = minimize(
-            ctrl.desired_potential,
-            q0,
-            method="SLSQP",
-            bounds=list(zip(lo, hi, strict=True)),
-            constraints=[{"type": "ineq", "fun": cons}],
-            options={"maxiter": 60},
-        )
-    except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
+    bounds = list(zip(box[0], box[1], strict=True))
+    x = _minimise(lev.ctrl.desired_potential, q0, "SLSQP", bounds, cons)
+    if x is None:
         return q0
-    q = np.clip(np.asarray(res.x), lo, hi)
+    q = np.clip(x, box[0], box[1])
     # SLSQP ends on the constraint's boundary up to rounding (1e-14 here and there)
     return q if cons(q) >= -1e-9 else q0
 
 
-def _pidpbc_candidates(
-    lev: _PidpbcLevel,
-    box: tuple[np.ndarray, np.ndarray],
-    qs: np.ndarray,
-    qb: np.ndarray,
-    faces: np.ndarray,
-    refine: bool,
-) -> list[tuple[float, str, np.ndarray, str]]:
-    """Levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
-    sample where A5 or A7 fails and the lowest samples of the boundary, each refined."""
-    ctrl, robot = lev.ctrl, lev.ctrl.robot
-    lo, hi = box
-    ke, ka, ku, KI, KD = _gains_at(ctrl)
-    s = robot.s
-    inner, outer = _Bank(robot, qs), _Bank(robot, qb)
-    lev.inner = inner
-    det_r = inner.gain_det(ke, ka, ku, KD) / lev.det_star
-    md_r = inner.inertia_ratio(ke, ka, ku, KD)
-    Vd = inner.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl.coupling_potential_star)
-    Vb = outer.potential(ke, ka, ku, KI, ctrl.q_star[s:], ctrl.coupling_potential_star)
-    lev.samples_ok = (det_r > lev.det_margin) & (md_r > MD_TOLERANCE)
-    lev.samples_Vd = Vd
-    out: list[tuple[float, str, np.ndarray, str]] = []
-    if not lev.good(ctrl.q_star) or not _hessian_ok(ctrl):
-        out.append(
-            (
-                ctrl.desired_potential(ctrl.q_star),
-                "equilibrium",
-                ctrl.q_star.copy(),
-                "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not "
-                "positive definite)",
-            )
-        )
-    for name, bad, what in (
-        ("A5", det_r <= lev.det_margin, f"det K(q_u)/det K(q_u*) falls to {lev.det_margin:g}"),
-        ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
-    ):
-        if np.any(bad):
-            k = int(np.flatnonzero(bad)[np.argmin(Vd[bad])])
-            q = qs[k]
-            if refine:
-                qr = _refine_bad(lev, lo, hi, q, name)
-                q = qr if ctrl.desired_potential(qr) < Vd[k] else q
-            out.append((ctrl.desired_potential(q), name, q, what))
-    for k in np.argsort(Vb)[: 2 if refine else 1]:
-        q = qb[k]
-        if refine:
-            qr = _refine_boundary(ctrl, lo, hi, q, int(faces[k]))
-            q = qr if ctrl.desired_potential(qr) < Vb[k] else q
-        i = int(faces[k]) // 2
-        side = "lower" if faces[k] % 2 == 0 else "upper"
-        out.append(
-            (
-                ctrl.desired_potential(q),
-                "domain",
-                q,
-                f"V_d reaches the level on the {side} face "
-                f"{robot.coordinate_names[i]} = {q[i]:.4g} of the domain",
-            )
-        )
-    return out
-
-
-def _torque_rays(
-    lev: _PidpbcLevel, ws: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(c, beta, gamma, kinetic) at the interior samples along the directions ws: the
-    torque tau(alpha) = c + beta alpha + gamma alpha^2 on qdot = alpha w, and
-    w^T M_d w / 2, so that H_d = V_d + kinetic alpha^2 (:class:`_TorqueBank`)."""
-    ctrl = lev.ctrl
-    robot, bank = ctrl.robot, lev.inner
-    assert bank is not None
-    s = robot.s
-    ke, ka, ku, KI, KD = _gains_at(ctrl)
-    tb = _TorqueBank(robot, bank, ws, ctrl.cancel_potential)
-    c, beta, gamma = tb.coefficients(
-        ke,
-        ka,
-        ku,
-        ctrl.KP,
-        KI,
-        KD,
-        ctrl.q_star[s:],
-        ctrl.coupling_potential_star,
-        ctrl.potential_slope,
-    )
-    Md = bank.desired_inertia(ke, ka, ku, KD)
-    kinetic = 0.5 * np.einsum("ki,kij,kj->k", ws, Md, ws)
-    return c, beta, gamma, kinetic
-
-
 def _refine_torque(
-    ctrl: PIDPBC,
-    box: tuple[np.ndarray, np.ndarray],
-    x0: np.ndarray,
-    i: int,
-    sign: float,
-    limit: float,
+    ctrl: PIDPBC, box: Box, x0: np.ndarray, i: int, sign: float, limit: float
 ) -> np.ndarray:
     """The state (q, v) of smallest H_d where sign tau_i >= limit, from x0 (SLSQP over
     (q, v), q in the box); x0 when the minimiser fails or leaves the set."""
-    from scipy.optimize import minimize
-
     n = ctrl.robot.n
 
     def cons(x: np.ndarray) -> float:
@@ -836,25 +725,58 @@ def _refine_torque(
         return float(ctrl.lyapunov(x[:n], x[n:]))
 
     bounds = list(zip(box[0], box[1], strict=True)) + [(None, None)] * n
-    try:
-        res = minimize(
-            H,
-            x0,
-            method="SLSQP",
-            bounds=bounds,
-            constraints=[{"type": "ineq", "fun": cons}],
-            options={"maxiter": 60},
-        )
-    except (ValueError, np.linalg.LinAlgError, PidPbcError):  # pragma: no cover
+    x = _minimise(H, x0, "SLSQP", bounds, cons)
+    if x is None:
         return x0
-    x = np.asarray(res.x, dtype=float).copy()
     x[:n] = np.clip(x[:n], box[0], box[1])
     return x if cons(x) >= -1e-9 * max(limit, 1.0) and H(x) < H(x0) else x0
 
 
+def _pidpbc_candidates(
+    lev: _PidpbcLevel, box: Box, qs: np.ndarray, qb: np.ndarray, faces: np.ndarray, refine: bool
+) -> tuple[list[tuple[float, str, np.ndarray, str]], _Bank]:
+    """Levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
+    sample where A5 or A7 fails and the lowest samples of the boundary, each refined; and
+    the interior samples' bank."""
+    ctrl, robot = lev.ctrl, lev.ctrl.robot
+    g, KI, KD = ctrl.gains, ctrl.KI, ctrl.KD
+    inner, outer = _Bank(robot, qs, ctrl.q_star), _Bank(robot, qb, ctrl.q_star)
+    det_r = inner.gain(g, KD)[1] / lev.det_star
+    md_r = inner.inertia_ratio(g, KD)
+    Vd, Vb = inner.potential(g, KI), outer.potential(g, KI)
+    lev.samples_ok = (det_r > lev.det_margin) & (md_r > MD_TOLERANCE)
+    lev.samples_Vd = Vd
+    out: list[tuple[float, str, np.ndarray, str]] = []
+    if not lev.good(ctrl.q_star[None])[0] or not _hessian_ok(ctrl):
+        what = (
+            "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not positive definite)"
+        )
+        out.append((ctrl.desired_potential(ctrl.q_star), "equilibrium", ctrl.q_star.copy(), what))
+    for name, bad, what in (
+        ("A5", det_r <= lev.det_margin, f"det K(q_u)/det K(q_u*) falls to {lev.det_margin:g}"),
+        ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
+    ):
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[np.argmin(Vd[bad])])
+            q = _refine_bad(lev, box, qs[k], name) if refine else qs[k]
+            q = q if ctrl.desired_potential(q) < Vd[k] else qs[k]
+            out.append((ctrl.desired_potential(q), name, q, what))
+    for k in np.argsort(Vb)[: 2 if refine else 1]:
+        q = _refine_boundary(ctrl, box, qb[k], int(faces[k])) if refine else qb[k]
+        q = q if ctrl.desired_potential(q) < Vb[k] else qb[k]
+        i = int(faces[k]) // 2
+        side = "lower" if faces[k] % 2 == 0 else "upper"
+        what = (
+            f"V_d reaches the level on the {side} face {robot.coordinate_names[i]} = "
+            f"{q[i]:.4g} of the domain"
+        )
+        out.append((ctrl.desired_potential(q), "domain", q, what))
+    return out, inner
+
+
 def _pidpbc_region(
     ctrl: PIDPBC,
-    box: tuple[np.ndarray, np.ndarray],
+    box: Box,
     samples: int,
     seed: int,
     det_margin: float,
@@ -864,20 +786,23 @@ def _pidpbc_region(
     """:func:`region_of_attraction` for a PID-PBC (see the module docstring)."""
     robot = ctrl.robot
     n, s = robot.n, robot.s
-    lo, hi = box
     rng = np.random.default_rng(seed)
-    qs = rng.uniform(lo, hi, size=(samples, n))
+    qs = rng.uniform(box[0], box[1], size=(samples, n))
     nb = max(4 * n, samples // 4)
-    qb, faces = _boundary_samples(rng, lo, hi, nb)
+    qb, faces = _boundary_samples(rng, box[0], box[1], nb)
     lev = _PidpbcLevel(ctrl, det_margin)
     Vd_star = ctrl.desired_potential(ctrl.q_star)
-    candidates = _pidpbc_candidates(lev, box, qs, qb, faces, refine)
+    candidates, bank = _pidpbc_candidates(lev, box, qs, qb, faces, refine)
     level, binding, where, what = min(candidates, key=lambda c: c[0])
     if binding != "equilibrium" and any(c[1] == "equilibrium" for c in candidates):
         level, binding, where, what = next(c for c in candidates if c[1] == "equilibrium")
     state: np.ndarray | None = None
+    # the torque tau = c + beta alpha + gamma alpha^2 on qdot = alpha w and H_d = V_d +
+    # kinetic alpha^2 along one seeded direction w per interior sample (_TorqueBank)
     ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
-    c, beta, gamma, kinetic = _torque_rays(lev, ws)
+    tb = _TorqueBank(robot, bank, ws, ctrl.cancel_potential, ctrl.q_star)
+    c, beta, gamma = tb.coefficients(ctrl.gains, ctrl.KP, ctrl.KI, ctrl.KD)
+    kinetic = 0.5 * np.einsum("ki,kij,kj->k", ws, bank.desired_inertia(ctrl.gains, ctrl.KD), ws)
     ok = lev.samples_ok & (kinetic > 0)
     if limit is not None and binding != "equilibrium":
         alpha = _first_crossing(c, beta, gamma, limit)
@@ -907,7 +832,7 @@ def _pidpbc_region(
         else np.abs(ctrl.static_torque(ctrl.q_star, np.zeros(n)))
     )
     good = lev.samples_ok & (lev.samples_Vd <= level)
-    inside = qs[good][lev.members_at_rest(qs[good])] if level > Vd_star else qs[:0]
+    inside = qs[good][lev.members(qs[good])] if level > Vd_star else qs[:0]
     extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if len(inside) else None
     return RegionEstimate(
         controller=repr(ctrl),
@@ -933,44 +858,23 @@ def _pidpbc_region(
     )
 
 
-def _segment_potential(ctrl: PIDPBC, q: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """V_d at the k - 1 interior points t = j/k of the segment from q* to q, (k - 1, n) and
-    (k - 1,).
-
-    V_N along the segment is integrated from q_u* (path independent under A6):
-    :math:`V_N(p_u(t)) = V_N(q_u^\\star) + \\int_0^t m_{aa}^{-1} m_{au}(p_u(\\tau))
-    (q_u - q_u^\\star)\\,d\\tau`, by 4-point Gauss-Legendre on each of the k pieces (4 (k - 1)
-    mass matrices instead of a quadrature from 0 at every point).
-    """
-    robot = ctrl.robot
-    s = robot.s
-    g = ctrl.gains
-    dq = q - ctrl.q_star
-    nodes, weights = np.polynomial.legendre.leggauss(4)
-    VN = np.array(ctrl.coupling_potential_star, dtype=float)
-    points, values = [], []
-    for j in range(1, k):
-        a, b = (j - 1) / k, j / k
-        for x, w in zip(nodes, weights, strict=True):
-            t = a + (b - a) * (x + 1.0) / 2.0
-            VN = VN + (b - a) / 2.0 * w * (robot.coupling_matrix(ctrl.q_star + t * dq) @ dq[:s])
-        p = ctrl.q_star + (j / k) * dq
-        wv = g.ka * (p[s:] - ctrl.q_star[s:]) + (g.ka - g.ku) * (VN - ctrl.coupling_potential_star)
-        points.append(p)
-        values.append(g.ke * g.ku * robot.unactuated_potential(p[:s]) + 0.5 * wv @ ctrl.KI @ wv)
-    return np.array(points), np.array(values)
+def _hessian_ratio(X: np.ndarray, Hu: np.ndarray, g: Gains, KI: np.ndarray) -> float:
+    """min eig / max |eig| of the Hessian of V_d at q* (eq. (34) [vdph]), J^T K_I J +
+    k_e k_u Hess V_u(q_u*) with J = [(k_a - k_u) X, k_a I], X = m_aa^-1 m_au(q_u*): A7's
+    isolated minimum (see PIDPBC.check_gains)."""
+    s, m = X.shape[1], X.shape[0]
+    J = np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(m)])
+    H = J.T @ KI @ J
+    H[:s, :s] += g.ke * g.ku * Hu
+    w = np.linalg.eigvalsh(H)
+    return float(w[0] / max(abs(w[-1]), 1e-300))
 
 
 def _hessian_ok(ctrl: PIDPBC) -> bool:
-    """The Hessian of V_d at q* (A7's isolated minimum, see PIDPBC.check_gains) is > 0."""
-    robot = ctrl.robot
-    g, s, m = ctrl.gains, robot.s, robot.m
-    X = robot.coupling_matrix(ctrl.q_star)
-    J = np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(m)])
-    H = J.T @ ctrl.KI @ J
-    H[:s, :s] += g.ke * g.ku * robot.potential_hessian(ctrl.q_star)[:s, :s]
-    w = np.linalg.eigvalsh(H)
-    return bool(w[0] > 1e-12 * max(abs(w[-1]), 1e-300))
+    """The Hessian of V_d at q* is > 0 (:func:`_hessian_ratio` above 1e-12)."""
+    robot, q = ctrl.robot, ctrl.q_star
+    Hu = robot.potential_hessian(q)[: robot.s, : robot.s]
+    return _hessian_ratio(robot.coupling_matrix(q), Hu, ctrl.gains, ctrl.KI) > 1e-12
 
 
 # ---------------------------------------------------------------------------- quadratic
@@ -1098,21 +1002,8 @@ def _refine_rate(
     V: Callable[[np.ndarray], float], rate: Callable[[np.ndarray], float], e0: np.ndarray
 ) -> np.ndarray:
     """The state of smallest V where dV/dt >= 0, from e0 (SLSQP); e0 if it fails."""
-    _progress.advance()
-    from scipy.optimize import minimize
-
-    try:
-        res = minimize(
-            V,
-            e0,
-            method="SLSQP",
-            constraints=[{"type": "ineq", "fun": rate}],
-            options={"maxiter": 60},
-        )
-    except (ValueError, np.linalg.LinAlgError, PidPbcError):  # pragma: no cover
-        return e0
-    e = np.asarray(res.x)
-    return e if rate(e) >= 0.0 and V(e) > 0.0 else e0
+    e = _minimise(V, e0, "SLSQP", constraint=rate)
+    return e if e is not None and rate(e) >= 0.0 and V(e) > 0.0 else e0
 
 
 # ---------------------------------------------------------------------------- entry point

@@ -51,6 +51,7 @@ from .region import (
     _Bank,
     _boundary_samples,
     _first_crossing,
+    _hessian_ratio,
     _TorqueBank,
     _unit_directions,
     region_of_attraction,
@@ -433,21 +434,16 @@ class _Problem:
     q_star: np.ndarray
     cancel: bool
     report: AssumptionReport
-    bank: _Bank
-    boundary: _Bank
-    VN_star: np.ndarray
+    bank: _Bank  # the samples of the gain conditions
+    boundary: _Bank  # samples of the domain's faces (q* alone in a probe)
+    star: _Bank  # q* alone
     Hu_star: np.ndarray  # Hessian of V_u at q_u*, (s, s)
-    X_star: np.ndarray  # m_aa^-1 m_au(q_u*), (m, s)
-    P1_star: np.ndarray  # m_aa^-1, (m, m)
-    P2_star: np.ndarray  # X mus^-1 X^T at q*, (m, m)
     det_margin: float
     diagonal: bool
     objective: str
     bank_box: tuple[np.ndarray, np.ndarray]  # the domain of the samples
     samples: int
     seed: int
-    Vu_star: float = 0.0  # V_u(q_u*)
-    s_a: np.ndarray | None = None  # grad V_a(q*)
     limit: np.ndarray | None = None  # torque bound (m,) or None
     torque: _TorqueBank | None = None  # torque along velocity rays at the bank's samples
 
@@ -469,42 +465,23 @@ def _problem(
     """The search's fixed data on a box. ``probe``: for a feasibility probe of the domain
     search (A5 and A7 only: no potentials, no boundary, no torque)."""
     lo, hi = box
-    n, s = robot.n, robot.s
+    n = robot.n
     # the same samples as PIDPBC.check_gains(samples, box, seed)
     qs = np.random.default_rng(seed).uniform(lo, hi, size=(samples, n))
-    star = _Bank(robot, q_star[None, :])
-    bank = _Bank(robot, qs, potentials=not probe)
-    if probe:
-        boundary, torque = star, None
-    else:
+    star = _Bank(robot, q_star[None, :], q_star)
+    bank = _Bank(robot, qs, None if probe else q_star)
+    boundary, torque = star, None
+    if not probe:
         nb = max(4 * n, samples // 4)
         qb, _ = _boundary_samples(np.random.default_rng([seed, 1]), lo, hi, nb)
-        boundary = _Bank(robot, qb)
+        boundary = _Bank(robot, qb, q_star)
         ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
-        torque = None if limit is None else _TorqueBank(robot, bank, ws, cancel)
+        torque = None if limit is None else _TorqueBank(robot, bank, ws, cancel, q_star)
+    Hu_star = robot.potential_hessian(q_star)[: robot.s, : robot.s]
     return _Problem(
-        robot,
-        q_star,
-        cancel,
-        report,
-        bank,
-        boundary,
-        robot.coupling_potential(q_star[:s]),
-        robot.potential_hessian(q_star)[:s, :s],
-        star.X[0],
-        star.P1[0],
-        star.P2[0],
-        det_margin,
-        diagonal,
-        objective,
-        box,
-        samples,
-        seed,
-        float(robot.unactuated_potential(q_star[:s])),
-        robot.potential_gradient(q_star)[s:].copy(),
-        limit,
-        torque,
-    )
+        robot, q_star, cancel, report, bank, boundary, star, Hu_star, det_margin, diagonal,
+        objective, box, samples, seed, limit, torque,
+    )  # fmt: skip
 
 
 def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Gains:
@@ -532,21 +509,18 @@ def _margins(p: _Problem, g: Gains) -> dict[str, tuple[float, np.ndarray | None]
     """The tuner's constraints for gains g as (margin, worst sample): each margin must be
     >= 0. A5: min det K(q_u)/det K(q_u*) - det_margin; A7: min eig(M_d)/max eig(M_d) -
     TUNE_MD_FLOOR on the samples, and the same for the Hessian of V_d at q*."""
-    m, s = p.robot.m, p.robot.s
+    m = p.robot.m
     _, KI, KD = g.matrices(m)
-    d_star = float(np.linalg.det(g.ke * np.eye(m) + KD @ (g.ka * p.P1_star + g.ku * p.P2_star)))
-    J = np.hstack([(g.ka - g.ku) * p.X_star, g.ka * np.eye(m)])
-    H = J.T @ KI @ J
-    H[:s, :s] += g.ke * g.ku * p.Hu_star
-    w = np.linalg.eigvalsh(H)
+    d_star = float(p.star.gain(g, KD)[1][0])
+    ratio = _hessian_ratio(p.star.X[0], p.Hu_star, g, KI)
     out: dict[str, tuple[float, np.ndarray | None]] = {
-        "hessian": (float(w[0] / max(abs(w[-1]), 1e-300) - TUNE_HESSIAN_FLOOR), p.q_star),
+        "hessian": (ratio - TUNE_HESSIAN_FLOOR, p.q_star),
     }
     if not abs(d_star) > 1e-9 * abs(g.ke) ** m:
         out["A5"] = (-1.0, p.q_star)
         return out
-    dets = p.bank.gain_det(g.ke, g.ka, g.ku, KD) / d_star
-    md = p.bank.inertia_ratio(g.ke, g.ka, g.ku, KD)
+    dets = p.bank.gain(g, KD)[1] / d_star
+    md = p.bank.inertia_ratio(g, KD)
     i, j = int(np.argmin(dets)), int(np.argmin(md))
     out["A5"] = (float(dets[i] - p.det_margin), p.bank.qs[i])
     out["A7"] = (float(md[j] - TUNE_MD_FLOOR), p.bank.qs[j])
@@ -566,11 +540,8 @@ def decay_rate(ctrl: PIDPBC) -> tuple[float, np.ndarray]:
 def _region_fraction(p: _Problem, g: Gains) -> float:
     """Fraction of the samples at rest below the smallest V_d on the domain's boundary (the
     region's level once A5 and A7 hold on the samples; connectivity is not checked here)."""
-    m, s = p.robot.m, p.robot.s
-    _, KI, _ = g.matrices(m)
-    Vd = p.bank.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star)
-    Vb = p.boundary.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star)
-    return float(np.mean(Vd < Vb.min()))
+    _, KI, _ = g.matrices(p.robot.m)
+    return float(np.mean(p.bank.potential(g, KI) < p.boundary.potential(g, KI).min()))
 
 
 def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
@@ -581,20 +552,17 @@ def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
     :class:`~pidpbc_pin.analysis.region._TorqueBank`); fraction: the samples at rest below
     it; kept: :math:`(c_\\tau - V_d^\\star)/(c_0 - V_d^\\star)`, the share of the level
     height above V_d(q*) that the limit leaves (1: the limit does not bind)."""
-    assert p.torque is not None and p.limit is not None and p.s_a is not None
-    m, s = p.robot.m, p.robot.s
-    KP, KI, KD = g.matrices(m)
-    Vd = p.bank.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star)
-    c0 = float(p.boundary.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star).min())
-    c, beta, gamma = p.torque.coefficients(
-        g.ke, g.ka, g.ku, KP, KI, KD, p.q_star[s:], p.VN_star, p.s_a
-    )
+    assert p.torque is not None and p.limit is not None
+    KP, KI, KD = g.matrices(p.robot.m)
+    Vd = p.bank.potential(g, KI)
+    c0 = float(p.boundary.potential(g, KI).min())
+    c, beta, gamma = p.torque.coefficients(g, KP, KI, KD)
     ws = p.torque.ws
-    kin = 0.5 * np.einsum("ki,kij,kj->k", ws, p.bank.desired_inertia(g.ke, g.ka, g.ku, KD), ws)
+    kin = 0.5 * np.einsum("ki,kij,kj->k", ws, p.bank.desired_inertia(g, KD), ws)
     alpha = _first_crossing(c, beta, gamma, p.limit)
     H = np.where(np.isfinite(alpha) & (kin > 0), Vd + kin * alpha**2, np.inf)
     ct = min(c0, float(H.min()))
-    Vd_star = g.ke * g.ku * p.Vu_star
+    Vd_star = g.ke * g.ku * p.star.Vu[0]
     kept = (ct - Vd_star) / (c0 - Vd_star) if c0 > Vd_star else 0.0
     return float(np.mean(Vd < ct)), float(min(max(kept, 0.0), 1.0))
 
