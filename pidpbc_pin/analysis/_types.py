@@ -1,4 +1,5 @@
-"""Type aliases of the analysis layer's inputs (for annotations; nothing is checked here).
+"""Type aliases of the analysis layer's inputs (for annotations; nothing is checked here),
+and :func:`fields_of`, the plain entries of the results' ``to_dict``.
 
 All arrays are NumPy float64 once validated, coordinates in the paper's order q = (q_u, q_a).
 """
@@ -13,7 +14,7 @@ from numpy.typing import ArrayLike
 
 from ..protocols import DomainLike  # one alias of the configuration box as given
 
-__all__ = ["Box", "DomainLike", "GridLike", "NoiseLike"]
+__all__ = ["Box", "DomainLike", "GridLike", "NoiseLike", "fields_of"]
 
 #: A validated configuration box (lower, upper): two read-only float64 arrays (n,) [rad]/[m].
 Box: TypeAlias = "tuple[np.ndarray, np.ndarray]"
@@ -25,3 +26,9 @@ GridLike: TypeAlias = "Mapping[str, ArrayLike] | ArrayLike"
 #: Standard deviation of sensor noise: one number for q and qdot, or a pair
 #: (std_q [rad]/[m], std_qdot [rad/s]/[m/s]).
 NoiseLike: TypeAlias = "float | Sequence[float]"
+
+
+def fields_of(obj: object, *names: str) -> dict[str, object]:
+    """``{name: obj.name}`` for the attributes ``names``, in that order (the entries of a
+    result's ``to_dict`` that are its attributes under their own names)."""
+    return {name: getattr(obj, name) for name in names}

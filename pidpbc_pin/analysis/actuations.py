@@ -12,7 +12,7 @@ import itertools
 import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -23,6 +23,7 @@ from ..errors import ActuationError, ConfigurationError, PidPbcError
 from ..models import bundled_models, load_model
 from ..reports import Result, Table, jsonable
 from ..robot import Robot
+from ._types import fields_of
 
 if TYPE_CHECKING:
     from ..assumptions import AssumptionReport
@@ -66,19 +67,7 @@ class ActuationChoice:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable summary (without the full report; NaN written as ``None``)."""
-        return jsonable(
-            {
-                "actuated": self.actuated,
-                "coordinate_names": self.coordinate_names,
-                "in_class": self.in_class,
-                "failed": self.failed,
-                "first_failure": self.first_failure,
-                "residual": self.residual,
-                "tolerance": self.tolerance,
-                "worst_q": self.worst_q,
-                "message": self.message,
-            }
-        )
+        return jsonable(fields_of(self, *(f.name for f in fields(self) if f.name != "report")))
 
 
 @dataclass(frozen=True, repr=False)
@@ -171,11 +160,7 @@ class ActuationTable(Result):
 
     def _content(self) -> dict[str, object]:
         return {
-            "samples": self.samples,
-            "seed": self.seed,
-            "joints": self.joints,
-            "candidates": self.candidates,
-            "max_actuated": self.max_actuated,
+            **fields_of(self, "samples", "seed", "joints", "candidates", "max_actuated"),
             "in_class": [c.actuated for c in self.in_class],
             "choices": [c.to_dict() for c in self.choices],
         }

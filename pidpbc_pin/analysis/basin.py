@@ -36,7 +36,7 @@ from .._lazy import LazyModule
 from ..batch import simulate_many
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
-from ._types import GridLike
+from ._types import GridLike, fields_of
 
 #: the plots, for the deprecated :meth:`BasinMap.plot` only (removed next release): loaded
 #: on its first call, never by the analysis itself
@@ -228,17 +228,11 @@ class BasinMap(Result):
 
     def _content(self) -> dict[str, object]:
         return {
-            "controller": self.controller,
-            "q_star": self.q_star,
+            **fields_of(self, "controller", "q_star"),
             "points": len(self),
-            "shape": self.shape,
-            "axes": self.axes,
-            "values": self.values,
+            **fields_of(self, "shape", "axes", "values"),
             "counts": self.counts(),
-            "fraction": self.fraction,
-            "t_final": self.t_final,
-            "tolerance": self.tolerance,
-            "elapsed": self.elapsed,
+            **fields_of(self, "fraction", "t_final", "tolerance", "elapsed"),
         }
 
     # ------------------------------------------------------------------ display

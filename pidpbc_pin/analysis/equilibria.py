@@ -48,6 +48,7 @@ from ..controller import EQUILIBRIUM_TOLERANCE, ROOT_XTOL
 from ..errors import ConfigurationError, EquilibriumError, full_precision
 from ..reports import Result, Table, domain_text
 from ..robot import Robot
+from ._types import fields_of
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike, DTypeLike
@@ -156,12 +157,7 @@ class Equilibrium(Result):
 def _entry_content(e: Equilibrium) -> dict[str, object]:
     """An entry's own ``to_dict`` entries (also the rows of :class:`EquilibriumTable`)."""
     return {
-        "q_star": e.q_star,
-        "kind": e.kind,
-        "word": e.word,
-        "residual": e.residual,
-        "tolerance": e.tolerance,
-        "eigenvalues": e.eigenvalues,
+        **fields_of(e, "q_star", "kind", "word", "residual", "tolerance", "eigenvalues"),
         "flat": list(e.flat),
     }
 
@@ -296,13 +292,8 @@ class EquilibriumTable(Result):
             "flat": list(self.flat),
             "entries": [_entry_content(e) for e in self.entries],
             "box": {"lower": self.box[0], "upper": self.box[1]},
-            "starts": self.starts,
-            "method": self.method,
-            "seed": self.seed,
-            "tolerance": self.tolerance,
-            "hessian_tolerance": self.hessian_tolerance,
-            "evaluations": self.evaluations,
-            "failed": self.failed,
+            **fields_of(self, "starts", "method", "seed", "tolerance", "hessian_tolerance"),
+            **fields_of(self, "evaluations", "failed"),
         }
 
 

@@ -51,7 +51,7 @@ from .. import _progress, law, validation
 from ..controller import PIDPBC
 from ..errors import ConfigurationError, PidPbcError
 from ..reports import Result, domain_text, evidence, evidence_text
-from ._types import Box, DomainLike
+from ._types import Box, DomainLike, fields_of
 
 if TYPE_CHECKING:
     from ..controller import PIDPBC, Gains
@@ -530,22 +530,13 @@ class RegionEstimate(Result):
     def _content(self) -> dict[str, object]:
         return {
             **evidence(self.samples, self.seed, self.domain),
-            "controller": self.controller,
-            "lyapunov": self.lyapunov,
-            "level": self.level,
-            "minimum": self.minimum,
-            "empty": self.empty,
-            "binding": self.binding,
-            "binding_q": self.binding_q,
-            "binding_state": self.binding_state,
-            "detail": self.detail,
-            "boundary_samples": self.boundary_samples,
+            **fields_of(self, "controller", "lyapunov", "level", "minimum", "empty", "binding"),
+            **fields_of(self, "binding_q", "binding_state", "detail", "boundary_samples"),
             "fraction": self.fraction,
             "extent": None
             if self.extent is None
             else {"lower": self.extent[0], "upper": self.extent[1]},
-            "torque_limit": self.torque_limit,
-            "peak_torque": self.peak_torque,
+            **fields_of(self, "torque_limit", "peak_torque"),
         }
 
 

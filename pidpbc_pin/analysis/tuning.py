@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -43,7 +43,7 @@ from ..errors import ConfigurationError, GainError, PidPbcError
 from ..reports import Result, domain_text, evidence
 from ..robot import Robot
 from ..simulation import simulate
-from ._types import DomainLike
+from ._types import DomainLike, fields_of
 from .region import (
     DET_MARGIN,
     RegionEstimate,
@@ -138,13 +138,7 @@ class NominalRun(Result):
         ]
 
     def _content(self) -> dict[str, object]:
-        return {
-            "q0": self.q0,
-            "t_final": self.t_final,
-            "status": self.status,
-            "peak_torque": self.peak_torque,
-            "final_error": self.final_error,
-        }
+        return fields_of(self, "q0", "t_final", "status", "peak_torque", "final_error")
 
 
 def nominal_run(
@@ -174,7 +168,7 @@ def nominal_run(
             f"nominal_run needs a controller with .robot and .q_star (PIDPBC, LQR...), got "
             f"{type(ctrl).__name__} {ctrl!r:.40}"
         )
-    step = _nominal_step(step)
+    step = validation.number("step", step, low=0.0, high=1.0, open_low=True)
     t_final = validation.positive("t_final", t_final, unit="[s]")
     if region is not None and not isinstance(region, RegionEstimate):
         raise ConfigurationError(
@@ -217,19 +211,6 @@ def _nominal_start(region: RegionEstimate, q_star: np.ndarray, step: float) -> n
             else:
                 t_out = t
     return np.clip(q_star + step * t_in * d, lo, hi)
-
-
-def _nominal_step(step: object) -> float:
-    """``step`` of :func:`nominal_run`: a number in (0, 1]."""
-    if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, float, np.number)):
-        raise ConfigurationError(f"step must be a number in (0, 1], got {step!r:.40}")
-    try:
-        val = float(step)
-    except OverflowError as exc:
-        raise ConfigurationError("step must be a number in (0, 1], got a huge int") from exc
-    if not 0.0 < val <= 1.0:
-        raise ConfigurationError(f"step must be a number in (0, 1], got {step!r}")
-    return val
 
 
 # ---------------------------------------------------------------------------- result
@@ -368,20 +349,12 @@ class TuningResult(Result):
             "gains": {k: getattr(g, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")},
             "decay_rate": self.decay_rate,
             "poles": {"real": self.poles.real, "imag": self.poles.imag},
-            "objective": self.objective,
-            "value": self.value,
-            "sign_pattern": self.sign_pattern,
-            "lemma1": self.lemma1,
-            "notes": self.notes,
+            **fields_of(self, "objective", "value", "sign_pattern", "lemma1", "notes"),
             "gain_report": self.report,
             "region": self.region,
             "nominal_run": self.nominal,
-            "evaluations": self.evaluations,
-            "wall_time": self.wall_time,
-            "domain_search": self.domain_search,
-            "domain_reason": self.domain_reason,
-            "torque_limit": self.torque_limit,
-            "peak_torque": self.peak_torque,
+            **fields_of(self, "evaluations", "wall_time", "domain_search", "domain_reason"),
+            **fields_of(self, "torque_limit", "peak_torque"),
         }
 
 
@@ -637,6 +610,37 @@ def _bounds(dims: int) -> list[tuple[float, float]]:
     return [LOG_BOUNDS[k] for k in names]
 
 
+def _evolve(
+    obj: _Objective,
+    dims: int,
+    seed: int,
+    maxiter: int,
+    popsize: int,
+    x0: np.ndarray | None = None,
+    tol: float = 1e-8,
+    callback: Callable[[object], None] | None = None,
+) -> tuple[np.ndarray, float]:
+    """Seeded differential evolution (Latin hypercube start, no polish) on the
+    log-magnitudes; ``x0``, when given, replaces the first member of the initial
+    population."""
+    from scipy.optimize import differential_evolution
+
+    res = differential_evolution(
+        obj,
+        _bounds(dims),
+        seed=seed,
+        maxiter=maxiter,
+        popsize=popsize,
+        tol=tol,
+        polish=False,
+        init="latinhypercube",
+        updating="immediate",
+        x0=x0,
+        callback=callback,
+    )
+    return np.asarray(res.x), float(res.fun)
+
+
 def _search(
     obj: _Objective,
     dims: int,
@@ -645,35 +649,45 @@ def _search(
     popsize: int,
     x0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
-    """Seeded differential evolution on the log-magnitudes (``x0``, when given, replaces
-    the first member of the initial population), then Nelder-Mead from its best."""
-    from scipy.optimize import differential_evolution, minimize
+    """:func:`_evolve`, then Nelder-Mead from its best."""
+    from scipy.optimize import minimize
 
-    bounds = _bounds(dims)
-    res = differential_evolution(
-        obj,
-        bounds,
-        seed=seed,
-        maxiter=maxiter,
-        popsize=popsize,
-        tol=1e-8,
-        polish=False,
-        init="latinhypercube",
-        updating="immediate",
-        x0=x0,
-    )
-    x, f = np.asarray(res.x), float(res.fun)
+    x, f = _evolve(obj, dims, seed, maxiter, popsize, x0)
     if f < _INFEASIBLE:
         nm = minimize(
             obj,
             x,
             method="Nelder-Mead",
-            bounds=bounds,
+            bounds=_bounds(dims),
             options={"maxfev": 30 * len(x), "xatol": 1e-4, "fatol": 1e-7},
         )
         if float(nm.fun) < f:
             x, f = np.asarray(nm.x), float(nm.fun)
     return x, f
+
+
+def _best(
+    p: _Problem,
+    patterns: list[tuple[float, float]],
+    mode: str,
+    dims: int,
+    seed: int,
+    maxiter: int,
+    popsize: int,
+    start: tuple[tuple[float, float], np.ndarray] | None,
+) -> tuple[tuple[float, _Objective, np.ndarray] | None, list[_Objective]]:
+    """The best feasible (value, objective, x) of a :func:`_search` per sign pattern (None
+    when none is feasible), and the objectives; ``start``: (pattern, x0) to start from."""
+    best: tuple[float, _Objective, np.ndarray] | None = None
+    objs = []
+    for pattern in patterns:
+        obj = _Objective(p, pattern[0], pattern[1], mode)
+        objs.append(obj)
+        x0 = start[1] if start is not None and start[0] == pattern else None
+        x, f = _search(obj, dims, seed, maxiter, popsize, x0)
+        if f < _INFEASIBLE and (best is None or f < best[0]):
+            best = (f, obj, x)
+    return best, objs
 
 
 # ---------------------------------------------------------------------------- structure
@@ -736,14 +750,15 @@ def _patterns(
     return [(1.0, -1.0), (-1.0, -1.0)], False, notes
 
 
-def _infeasible(
-    objs: list[_Objective], box: tuple[np.ndarray, np.ndarray], robot: Robot, det_margin: float
-) -> GainError:
-    """The GainError for a search that found no gains meeting the conditions."""
+def _least_violating(
+    objs: list[_Objective],
+) -> tuple[Gains, str, float, np.ndarray | None, str] | None:
+    """Of the least violating gains the objectives saw (None if they saw none): the gains,
+    their worst constraint, its margin, the configuration where it is worst and " at q =
+    ..." naming it."""
     least = min((o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None)
-    where = domain_text(robot.coordinate_names, box)
     if least is None:
-        return GainError(f"no gains could be evaluated on the domain {where}")
+        return None
     _, g, marg = least
     name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
     at = (
@@ -751,6 +766,18 @@ def _infeasible(
         if q is None
         else " at q = " + np.array2string(np.asarray(q), precision=4, separator=", ")
     )
+    return g, name, val, q, at
+
+
+def _infeasible(
+    objs: list[_Objective], box: tuple[np.ndarray, np.ndarray], robot: Robot, det_margin: float
+) -> GainError:
+    """The GainError for a search that found no gains meeting the conditions."""
+    least = _least_violating(objs)
+    where = domain_text(robot.coordinate_names, box)
+    if least is None:
+        return GainError(f"no gains could be evaluated on the domain {where}")
+    g, name, val, q, at = least
     what = {
         "A5": f"det K(q_u)/det K(q_u*) >= {det_margin:g} (well-posedness with a margin): the "
         f"best gains found still reach {val + det_margin:.3g}{at}, so K(q_u) becomes "
@@ -881,18 +908,7 @@ class DomainSearch(Result):
             "domain": {"lower": self.domain[0], "upper": self.domain[1]},
             "feasible": {"lower": self.feasible[0], "upper": self.feasible[1]},
             "start": {"lower": self.start[0], "upper": self.start[1]},
-            "sides": [
-                {
-                    "coordinate": d.coordinate,
-                    "side": d.side,
-                    "bound": d.bound,
-                    "reason": d.reason,
-                    "detail": d.detail,
-                    "q": d.q,
-                    "feasible_bound": d.feasible_bound,
-                }
-                for d in self.sides
-            ],
+            "sides": [asdict(d) for d in self.sides],
             "probes": self.probes,
             "wall_time": self.wall_time,
         }
@@ -989,8 +1005,6 @@ class _DomainSearch:
         """Whether gains meeting A5 and A7 on the samples of box(ext) were found by a small
         differential evolution (stopped at the first feasible candidate; the last feasible
         gains are tried first)."""
-        from scipy.optimize import differential_evolution
-
         self.probes += 1
         p = self.make(self.box(ext))
         order = list(self.patterns)
@@ -1004,17 +1018,9 @@ class _DomainSearch:
             if self.hint is not None and self.hint[0] == pattern:
                 obj(self.hint[1])
             if obj.found is None:
-                differential_evolution(
-                    obj,
-                    _bounds(self.dims),
-                    seed=self.seed,
-                    maxiter=PROBE_MAXITER,
-                    popsize=PROBE_POPSIZE,
-                    tol=0.0,
-                    polish=False,
-                    init="latinhypercube",
-                    updating="immediate",
-                    callback=_stopper(obj),
+                stop = _stopper(obj)
+                _evolve(
+                    obj, self.dims, self.seed, PROBE_MAXITER, PROBE_POPSIZE, tol=0.0, callback=stop
                 )
             if obj.found is not None:
                 self.hint = (pattern, obj.found)
@@ -1022,14 +1028,10 @@ class _DomainSearch:
         return False, objs
 
     def _why(self, objs: list[_Objective], det_margin: float) -> tuple[str, str, np.ndarray | None]:
-        least = min(
-            (o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None
-        )
+        least = _least_violating(objs)
         if least is None:
             return "A5", "no gains could be evaluated just beyond", None
-        _, g, marg = least
-        name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
-        at = "" if q is None else " at q = " + np.array2string(q, precision=4, separator=", ")
+        _, name, val, q, at = least
         if name in ("A5", "distinct"):
             text = (
                 f"just beyond, no gains were found keeping det K(q_u)/det K(q_u*) >= "
@@ -1364,15 +1366,7 @@ def tune_gains(
         box = validation.domain(robot, domain, centre=q_eq)
         validation.require_inside(robot, q_eq, box)
     p = make(box)
-    best: tuple[float, _Objective, np.ndarray] | None = None
-    objs = []
-    for ka, sku in patterns:
-        obj = _Objective(p, ka, sku)
-        objs.append(obj)
-        x0 = hint[1] if hint is not None and hint[0] == (ka, sku) else None
-        x, f = _search(obj, dims, seed, int(maxiter), int(popsize), x0)
-        if f < _INFEASIBLE and (best is None or f < best[0]):
-            best = (f, obj, x)
+    best, objs = _best(p, patterns, "objective", dims, seed, int(maxiter), int(popsize), hint)
     if best is None:
         raise _infeasible(objs, box, robot, float(det_margin))
     if limit is not None and label == "decay" and not weights:
@@ -1389,14 +1383,10 @@ def tune_gains(
         gains = mix.run(best[2])
         mixed = (_mix_label(weights), mix)
     evaluations = sum(o.evaluations for o in objs) + (mixed[1].evaluations if mixed else 0)
-    p = _replace_objective(p, label)
+    p = replace(p, objective=label)
     return _result(
         p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations, t0, search
     )
-
-
-def _replace_objective(p: _Problem, label: str) -> _Problem:
-    return replace(p, objective=label)
 
 
 def _limited_search(
@@ -1416,13 +1406,8 @@ def _limited_search(
     fraction, kept = _limited_region(p, g0)
     if kept >= 1.0:
         return best, False
-    out: tuple[float, _Objective, np.ndarray] | None = None
-    for ka, sku in patterns:
-        obj = _Objective(p, ka, sku, mode="limited")
-        x0 = best[2] if (ka, sku) == (best[1].ka, best[1].sku) else None
-        x, f = _search(obj, dims, seed, maxiter, popsize, x0)
-        if f < _INFEASIBLE and (out is None or f < out[0]):
-            out = (f, obj, x)
+    start = ((best[1].ka, best[1].sku), best[2])
+    out, _ = _best(p, patterns, "limited", dims, seed, maxiter, popsize, start)
     if out is None:  # pragma: no cover - x0 is feasible
         return best, False
     g = out[1].gains(out[2])
@@ -1583,13 +1568,11 @@ class _Mix:
             t = self._terms(np.asarray(x, dtype=float))
             return _INFEASIBLE if t is None else -self.value(*t)
 
-        k = (len(x0) - 1) // 3
-        names = ["ku"] + ["KP"] * k + ["KI"] * k + ["KD"] * k
         res = minimize(
             f,
             x0,
             method="Nelder-Mead",
-            bounds=[LOG_BOUNDS[n] for n in names],
+            bounds=_bounds(len(x0)),
             options={"maxfev": self.budget, "xatol": 1e-4, "fatol": 1e-6},
         )
         best = np.asarray(res.x) if float(res.fun) < -self.value(*start) else x0
