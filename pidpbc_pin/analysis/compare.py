@@ -37,7 +37,7 @@ from ..models import MODELS, load_model, urdf_path
 from ..reports import Result, Table
 from ..robot import Robot
 from ..simulation import CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION
-from ._types import DomainLike, GridLike, NoiseLike
+from ._types import DomainLike, GridLike, NoiseLike, fields_of
 from .basin import BasinMap, basin_map
 from .region import RegionEstimate, region_of_attraction
 
@@ -462,18 +462,9 @@ class Comparison(Result):
             r.label: {
                 "settling_time": r.settling_time,
                 "overshoot_pct": r.overshoot,
-                "peak_torque": r.peak_torque,
-                "final_error": r.final_error,
-                "nominal_converged": r.nominal_converged,
-                "nominal_runs": r.nominal_runs,
-                "region_fraction": r.region_fraction,
-                "basin_fraction": r.basin_fraction,
-                "robust_success": r.robust_success,
-                "robust_by_kind": r.robust_by_kind,
-                "robust_runs": r.robust_runs,
-                "t_final": r.t_final,
-                "decay_rate": r.decay_rate,
-                "notes": r.notes,
+                **fields_of(r, "peak_torque", "final_error", "nominal_converged", "nominal_runs"),
+                **fields_of(r, "region_fraction", "basin_fraction", "robust_success"),
+                **fields_of(r, "robust_by_kind", "robust_runs", "t_final", "decay_rate", "notes"),
             }
             for r in self.rows
         }
@@ -583,22 +574,19 @@ def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns
     ok = [_converged(t, sc.tolerance) for t in runs.trajectories]
     q_star = np.asarray(ctrl.q_star, dtype=float)
     good = np.array(ok, dtype=bool)
-    m = ctrl.robot.m
-    if not good.any():  # no transient to measure: only the final error says what happened
-        return {
-            "settling_time": math.nan,
-            "overshoot": math.nan,
-            "peak_torque": np.full(m, np.nan),
-            "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.nan,
-            "nominal_converged": 0,
-            "nominal_runs": len(ok),
-        }
+    # without a converged run no transient is measured: only the final error says what
+    # happened (NaN when every run raised, inf when some converged and others raised)
     trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
+    some = bool(good.any())
     return {
-        "settling_time": float(np.max(runs.settling_time[good])),
-        "overshoot": float(max(_overshoot(t, q_star) for t in trajs)),
-        "peak_torque": np.max(runs.peak_torque[good], axis=0),
-        "final_error": float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf,
+        "settling_time": float(np.max(runs.settling_time[good])) if some else math.nan,
+        "overshoot": float(max(_overshoot(t, q_star) for t in trajs)) if some else math.nan,
+        "peak_torque": np.max(runs.peak_torque[good], axis=0)
+        if some
+        else np.full(ctrl.robot.m, np.nan),
+        "final_error": float(np.nanmax(err))
+        if np.any(np.isfinite(err))
+        else (math.inf if some else math.nan),
         "nominal_converged": int(good.sum()),
         "nominal_runs": len(ok),
     }
@@ -833,26 +821,16 @@ def compare(
         return _run(list(controllers), scenarios, names_)
 
 
-def _nominals(
-    controllers: list[Controller],
-    sc: Scenarios,
-    labels: list[str],
-    spans: list[tuple[float, float, str]],
-) -> list[_NominalColumns]:
-    out = []
-    for label, c, span in zip(labels, controllers, spans, strict=True):
-        _progress.note(f"{label}: nominal runs")
-        out.append(_nominal(c, sc, span[0]))
-        _progress.advance()
-    return out
-
-
 def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Comparison:
     if sc.horizon == "fixed":
         spans = [(sc.t_final, math.nan, f"fixed, {sc.t_final:g} s") for _ in controllers]
     else:
         spans = [horizon(c, sc.q0, sc.tolerance, sc.t_final, sc.max_t_final) for c in controllers]
-    nominals = _nominals(controllers, sc, labels, spans)
+    nominals = []
+    for label, c, span in zip(labels, controllers, spans, strict=True):
+        _progress.note(f"{label}: nominal runs")
+        nominals.append(_nominal(c, sc, span[0]))
+        _progress.advance()
     limit = None
     if sc.saturation is not None:
         peaks = np.array([n["peak_torque"] for n in nominals], dtype=float)

@@ -28,6 +28,7 @@ cannot hold: remark R2 of the paper), and no gains at all at a saddle or where V
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, replace
@@ -1160,7 +1161,12 @@ def _weights(objective: object) -> dict[str, float] | None:
 
 
 def _check_options(
-    objective: object, lemma1: object, det_margin: object, maxiter: object, popsize: object
+    objective: object,
+    lemma1: object,
+    det_margin: object,
+    maxiter: object,
+    popsize: object,
+    mix_evaluations: object,
 ) -> None:
     _weights(objective)
     if (
@@ -1173,7 +1179,12 @@ def _check_options(
         isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
     ):
         raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
-    for name, val, lo in (("maxiter", maxiter, 1), ("popsize", popsize, 4)):
+    integers = (
+        ("maxiter", maxiter, 1),
+        ("popsize", popsize, 4),
+        ("mix_evaluations", mix_evaluations, 1),
+    )
+    for name, val, lo in integers:
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
             raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
 
@@ -1310,15 +1321,7 @@ def tune_gains(
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     samples, seed = validation.samples(samples), validation.seed(seed)
-    _check_options(objective, lemma1, det_margin, maxiter, popsize)
-    if (
-        isinstance(mix_evaluations, bool)
-        or not isinstance(mix_evaluations, (int, np.integer))
-        or mix_evaluations < 1
-    ):
-        raise ConfigurationError(
-            f"mix_evaluations must be a positive integer, got {mix_evaluations!r}"
-        )
+    _check_options(objective, lemma1, det_margin, maxiter, popsize, mix_evaluations)
     weights = _weights(objective)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
@@ -1338,27 +1341,16 @@ def tune_gains(
     dims = 1 + 3 * (robot.m if diag else 1)
     label = "decay" if weights else str(objective)
 
-    def make(box: tuple[np.ndarray, np.ndarray], probe: bool = False) -> _Problem:
-        return _problem(
-            robot,
-            q_eq,
-            bool(cancel_potential),
-            report,
-            box,
-            samples,
-            seed,
-            float(det_margin),
-            diag,
-            label,
-            limit,
-            probe,
-        )
+    make = functools.partial(
+        _problem, robot, q_eq, bool(cancel_potential), report, samples=samples, seed=seed,
+        det_margin=float(det_margin), diagonal=diag, objective=label, limit=limit,
+    )  # fmt: skip
 
     search: DomainSearch | None = None
     hint: tuple[tuple[float, float], np.ndarray] | None = None
     if domain is None:
         finder = _DomainSearch(
-            robot, q_eq, lambda b: make(b, True), patterns, dims, seed, sigma < 0
+            robot, q_eq, functools.partial(make, probe=True), patterns, dims, seed, sigma < 0
         )
         _, search, _ = finder.run(float(det_margin))
         box, hint = search.domain, finder.hint
