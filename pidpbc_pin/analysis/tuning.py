@@ -919,20 +919,14 @@ def _coupling_cap(robot: Robot, q_star: np.ndarray, i: int, sign: float, width: 
     """The distance from q*_i (towards ``sign``) at which the smallest singular value of
     m_aa^-1 m_au(q_u) first falls under :data:`RANK_FLOOR` of its value at q*, on
     :data:`RANK_GRID` points of the half-width (``width`` if it never does)."""
-
-    def sv(q: np.ndarray) -> float:
-        X = robot.coupling_matrix(q)
-        return float(np.linalg.svd(X, compute_uv=False).min())
-
-    ref = sv(q_star)
-    if not ref > 0.0:
+    ts = np.linspace(0.0, width, RANK_GRID + 1)
+    qs = np.tile(q_star, (len(ts), 1))
+    qs[:, i] += sign * ts
+    sv = np.linalg.svd(_Bank(robot, qs).X, compute_uv=False).min(axis=1)
+    if not sv[0] > 0.0:
         return width
-    for t in np.linspace(0.0, width, RANK_GRID + 1)[1:]:
-        q = q_star.copy()
-        q[i] += sign * t
-        if sv(q) < RANK_FLOOR * ref:
-            return float(t)
-    return width
+    low = np.flatnonzero(sv[1:] < RANK_FLOOR * sv[0])
+    return float(ts[1 + low[0]]) if low.size else width
 
 
 def _stopper(obj: _Objective) -> Callable[[object], None]:
