@@ -871,9 +871,7 @@ def _hessian_ok(ctrl: PIDPBC) -> bool:
 # ---------------------------------------------------------------------------- quadratic
 def _ball(rng: np.random.Generator, count: int, dim: int) -> np.ndarray:
     """``count`` points uniform in the unit ball of R^dim."""
-    d = rng.standard_normal((count, dim))
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
-    return d * rng.uniform(0.0, 1.0, (count, 1)) ** (1.0 / dim)
+    return _unit_directions(rng, count, dim) * rng.uniform(0.0, 1.0, (count, 1)) ** (1.0 / dim)
 
 
 def _quadratic_region(
