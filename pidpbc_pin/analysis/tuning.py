@@ -28,9 +28,10 @@ cannot hold: remark R2 of the paper), and no gains at all at a saddle or where V
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -43,7 +44,7 @@ from ..errors import ConfigurationError, GainError, PidPbcError
 from ..reports import Result, domain_text, evidence
 from ..robot import Robot
 from ..simulation import simulate
-from ._types import DomainLike
+from ._types import DomainLike, fields_of
 from .region import (
     DET_MARGIN,
     RegionEstimate,
@@ -51,6 +52,7 @@ from .region import (
     _Bank,
     _boundary_samples,
     _first_crossing,
+    _hessian_ratio,
     _TorqueBank,
     _unit_directions,
     region_of_attraction,
@@ -137,13 +139,7 @@ class NominalRun(Result):
         ]
 
     def _content(self) -> dict[str, object]:
-        return {
-            "q0": self.q0,
-            "t_final": self.t_final,
-            "status": self.status,
-            "peak_torque": self.peak_torque,
-            "final_error": self.final_error,
-        }
+        return fields_of(self, "q0", "t_final", "status", "peak_torque", "final_error")
 
 
 def nominal_run(
@@ -173,7 +169,7 @@ def nominal_run(
             f"nominal_run needs a controller with .robot and .q_star (PIDPBC, LQR...), got "
             f"{type(ctrl).__name__} {ctrl!r:.40}"
         )
-    step = _nominal_step(step)
+    step = validation.number("step", step, low=0.0, high=1.0, open_low=True)
     t_final = validation.positive("t_final", t_final, unit="[s]")
     if region is not None and not isinstance(region, RegionEstimate):
         raise ConfigurationError(
@@ -216,19 +212,6 @@ def _nominal_start(region: RegionEstimate, q_star: np.ndarray, step: float) -> n
             else:
                 t_out = t
     return np.clip(q_star + step * t_in * d, lo, hi)
-
-
-def _nominal_step(step: object) -> float:
-    """``step`` of :func:`nominal_run`: a number in (0, 1]."""
-    if isinstance(step, (bool, np.bool_)) or not isinstance(step, (int, float, np.number)):
-        raise ConfigurationError(f"step must be a number in (0, 1], got {step!r:.40}")
-    try:
-        val = float(step)
-    except OverflowError as exc:
-        raise ConfigurationError("step must be a number in (0, 1], got a huge int") from exc
-    if not 0.0 < val <= 1.0:
-        raise ConfigurationError(f"step must be a number in (0, 1], got {step!r}")
-    return val
 
 
 # ---------------------------------------------------------------------------- result
@@ -367,20 +350,12 @@ class TuningResult(Result):
             "gains": {k: getattr(g, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")},
             "decay_rate": self.decay_rate,
             "poles": {"real": self.poles.real, "imag": self.poles.imag},
-            "objective": self.objective,
-            "value": self.value,
-            "sign_pattern": self.sign_pattern,
-            "lemma1": self.lemma1,
-            "notes": self.notes,
+            **fields_of(self, "objective", "value", "sign_pattern", "lemma1", "notes"),
             "gain_report": self.report,
             "region": self.region,
             "nominal_run": self.nominal,
-            "evaluations": self.evaluations,
-            "wall_time": self.wall_time,
-            "domain_search": self.domain_search,
-            "domain_reason": self.domain_reason,
-            "torque_limit": self.torque_limit,
-            "peak_torque": self.peak_torque,
+            **fields_of(self, "evaluations", "wall_time", "domain_search", "domain_reason"),
+            **fields_of(self, "torque_limit", "peak_torque"),
         }
 
 
@@ -433,21 +408,16 @@ class _Problem:
     q_star: np.ndarray
     cancel: bool
     report: AssumptionReport
-    bank: _Bank
-    boundary: _Bank
-    VN_star: np.ndarray
+    bank: _Bank  # the samples of the gain conditions
+    boundary: _Bank  # samples of the domain's faces (q* alone in a probe)
+    star: _Bank  # q* alone
     Hu_star: np.ndarray  # Hessian of V_u at q_u*, (s, s)
-    X_star: np.ndarray  # m_aa^-1 m_au(q_u*), (m, s)
-    P1_star: np.ndarray  # m_aa^-1, (m, m)
-    P2_star: np.ndarray  # X mus^-1 X^T at q*, (m, m)
     det_margin: float
     diagonal: bool
     objective: str
     bank_box: tuple[np.ndarray, np.ndarray]  # the domain of the samples
     samples: int
     seed: int
-    Vu_star: float = 0.0  # V_u(q_u*)
-    s_a: np.ndarray | None = None  # grad V_a(q*)
     limit: np.ndarray | None = None  # torque bound (m,) or None
     torque: _TorqueBank | None = None  # torque along velocity rays at the bank's samples
 
@@ -469,42 +439,23 @@ def _problem(
     """The search's fixed data on a box. ``probe``: for a feasibility probe of the domain
     search (A5 and A7 only: no potentials, no boundary, no torque)."""
     lo, hi = box
-    n, s = robot.n, robot.s
+    n = robot.n
     # the same samples as PIDPBC.check_gains(samples, box, seed)
     qs = np.random.default_rng(seed).uniform(lo, hi, size=(samples, n))
-    star = _Bank(robot, q_star[None, :])
-    bank = _Bank(robot, qs, potentials=not probe)
-    if probe:
-        boundary, torque = star, None
-    else:
+    star = _Bank(robot, q_star[None, :], q_star)
+    bank = _Bank(robot, qs, None if probe else q_star)
+    boundary, torque = star, None
+    if not probe:
         nb = max(4 * n, samples // 4)
         qb, _ = _boundary_samples(np.random.default_rng([seed, 1]), lo, hi, nb)
-        boundary = _Bank(robot, qb)
+        boundary = _Bank(robot, qb, q_star)
         ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
-        torque = None if limit is None else _TorqueBank(robot, bank, ws, cancel)
+        torque = None if limit is None else _TorqueBank(robot, bank, ws, cancel, q_star)
+    Hu_star = robot.potential_hessian(q_star)[: robot.s, : robot.s]
     return _Problem(
-        robot,
-        q_star,
-        cancel,
-        report,
-        bank,
-        boundary,
-        robot.coupling_potential(q_star[:s]),
-        robot.potential_hessian(q_star)[:s, :s],
-        star.X[0],
-        star.P1[0],
-        star.P2[0],
-        det_margin,
-        diagonal,
-        objective,
-        box,
-        samples,
-        seed,
-        float(robot.unactuated_potential(q_star[:s])),
-        robot.potential_gradient(q_star)[s:].copy(),
-        limit,
-        torque,
-    )
+        robot, q_star, cancel, report, bank, boundary, star, Hu_star, det_margin, diagonal,
+        objective, box, samples, seed, limit, torque,
+    )  # fmt: skip
 
 
 def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Gains:
@@ -532,21 +483,18 @@ def _margins(p: _Problem, g: Gains) -> dict[str, tuple[float, np.ndarray | None]
     """The tuner's constraints for gains g as (margin, worst sample): each margin must be
     >= 0. A5: min det K(q_u)/det K(q_u*) - det_margin; A7: min eig(M_d)/max eig(M_d) -
     TUNE_MD_FLOOR on the samples, and the same for the Hessian of V_d at q*."""
-    m, s = p.robot.m, p.robot.s
+    m = p.robot.m
     _, KI, KD = g.matrices(m)
-    d_star = float(np.linalg.det(g.ke * np.eye(m) + KD @ (g.ka * p.P1_star + g.ku * p.P2_star)))
-    J = np.hstack([(g.ka - g.ku) * p.X_star, g.ka * np.eye(m)])
-    H = J.T @ KI @ J
-    H[:s, :s] += g.ke * g.ku * p.Hu_star
-    w = np.linalg.eigvalsh(H)
+    d_star = float(p.star.gain(g, KD)[1][0])
+    ratio = _hessian_ratio(p.star.X[0], p.Hu_star, g, KI)
     out: dict[str, tuple[float, np.ndarray | None]] = {
-        "hessian": (float(w[0] / max(abs(w[-1]), 1e-300) - TUNE_HESSIAN_FLOOR), p.q_star),
+        "hessian": (ratio - TUNE_HESSIAN_FLOOR, p.q_star),
     }
     if not abs(d_star) > 1e-9 * abs(g.ke) ** m:
         out["A5"] = (-1.0, p.q_star)
         return out
-    dets = p.bank.gain_det(g.ke, g.ka, g.ku, KD) / d_star
-    md = p.bank.inertia_ratio(g.ke, g.ka, g.ku, KD)
+    dets = p.bank.gain(g, KD)[1] / d_star
+    md = p.bank.inertia_ratio(g, KD)
     i, j = int(np.argmin(dets)), int(np.argmin(md))
     out["A5"] = (float(dets[i] - p.det_margin), p.bank.qs[i])
     out["A7"] = (float(md[j] - TUNE_MD_FLOOR), p.bank.qs[j])
@@ -566,11 +514,8 @@ def decay_rate(ctrl: PIDPBC) -> tuple[float, np.ndarray]:
 def _region_fraction(p: _Problem, g: Gains) -> float:
     """Fraction of the samples at rest below the smallest V_d on the domain's boundary (the
     region's level once A5 and A7 hold on the samples; connectivity is not checked here)."""
-    m, s = p.robot.m, p.robot.s
-    _, KI, _ = g.matrices(m)
-    Vd = p.bank.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star)
-    Vb = p.boundary.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star)
-    return float(np.mean(Vd < Vb.min()))
+    _, KI, _ = g.matrices(p.robot.m)
+    return float(np.mean(p.bank.potential(g, KI) < p.boundary.potential(g, KI).min()))
 
 
 def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
@@ -581,20 +526,17 @@ def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
     :class:`~pidpbc_pin.analysis.region._TorqueBank`); fraction: the samples at rest below
     it; kept: :math:`(c_\\tau - V_d^\\star)/(c_0 - V_d^\\star)`, the share of the level
     height above V_d(q*) that the limit leaves (1: the limit does not bind)."""
-    assert p.torque is not None and p.limit is not None and p.s_a is not None
-    m, s = p.robot.m, p.robot.s
-    KP, KI, KD = g.matrices(m)
-    Vd = p.bank.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star)
-    c0 = float(p.boundary.potential(g.ke, g.ka, g.ku, KI, p.q_star[s:], p.VN_star).min())
-    c, beta, gamma = p.torque.coefficients(
-        g.ke, g.ka, g.ku, KP, KI, KD, p.q_star[s:], p.VN_star, p.s_a
-    )
+    assert p.torque is not None and p.limit is not None
+    KP, KI, KD = g.matrices(p.robot.m)
+    Vd = p.bank.potential(g, KI)
+    c0 = float(p.boundary.potential(g, KI).min())
+    c, beta, gamma = p.torque.coefficients(g, KP, KI, KD)
     ws = p.torque.ws
-    kin = 0.5 * np.einsum("ki,kij,kj->k", ws, p.bank.desired_inertia(g.ke, g.ka, g.ku, KD), ws)
+    kin = 0.5 * np.einsum("ki,kij,kj->k", ws, p.bank.desired_inertia(g, KD), ws)
     alpha = _first_crossing(c, beta, gamma, p.limit)
     H = np.where(np.isfinite(alpha) & (kin > 0), Vd + kin * alpha**2, np.inf)
     ct = min(c0, float(H.min()))
-    Vd_star = g.ke * g.ku * p.Vu_star
+    Vd_star = g.ke * g.ku * p.star.Vu[0]
     kept = (ct - Vd_star) / (c0 - Vd_star) if c0 > Vd_star else 0.0
     return float(np.mean(Vd < ct)), float(min(max(kept, 0.0), 1.0))
 
@@ -669,6 +611,37 @@ def _bounds(dims: int) -> list[tuple[float, float]]:
     return [LOG_BOUNDS[k] for k in names]
 
 
+def _evolve(
+    obj: _Objective,
+    dims: int,
+    seed: int,
+    maxiter: int,
+    popsize: int,
+    x0: np.ndarray | None = None,
+    tol: float = 1e-8,
+    callback: Callable[[object], None] | None = None,
+) -> tuple[np.ndarray, float]:
+    """Seeded differential evolution (Latin hypercube start, no polish) on the
+    log-magnitudes; ``x0``, when given, replaces the first member of the initial
+    population."""
+    from scipy.optimize import differential_evolution
+
+    res = differential_evolution(
+        obj,
+        _bounds(dims),
+        seed=seed,
+        maxiter=maxiter,
+        popsize=popsize,
+        tol=tol,
+        polish=False,
+        init="latinhypercube",
+        updating="immediate",
+        x0=x0,
+        callback=callback,
+    )
+    return np.asarray(res.x), float(res.fun)
+
+
 def _search(
     obj: _Objective,
     dims: int,
@@ -677,35 +650,45 @@ def _search(
     popsize: int,
     x0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
-    """Seeded differential evolution on the log-magnitudes (``x0``, when given, replaces
-    the first member of the initial population), then Nelder-Mead from its best."""
-    from scipy.optimize import differential_evolution, minimize
+    """:func:`_evolve`, then Nelder-Mead from its best."""
+    from scipy.optimize import minimize
 
-    bounds = _bounds(dims)
-    res = differential_evolution(
-        obj,
-        bounds,
-        seed=seed,
-        maxiter=maxiter,
-        popsize=popsize,
-        tol=1e-8,
-        polish=False,
-        init="latinhypercube",
-        updating="immediate",
-        x0=x0,
-    )
-    x, f = np.asarray(res.x), float(res.fun)
+    x, f = _evolve(obj, dims, seed, maxiter, popsize, x0)
     if f < _INFEASIBLE:
         nm = minimize(
             obj,
             x,
             method="Nelder-Mead",
-            bounds=bounds,
+            bounds=_bounds(dims),
             options={"maxfev": 30 * len(x), "xatol": 1e-4, "fatol": 1e-7},
         )
         if float(nm.fun) < f:
             x, f = np.asarray(nm.x), float(nm.fun)
     return x, f
+
+
+def _best(
+    p: _Problem,
+    patterns: list[tuple[float, float]],
+    mode: str,
+    dims: int,
+    seed: int,
+    maxiter: int,
+    popsize: int,
+    start: tuple[tuple[float, float], np.ndarray] | None,
+) -> tuple[tuple[float, _Objective, np.ndarray] | None, list[_Objective]]:
+    """The best feasible (value, objective, x) of a :func:`_search` per sign pattern (None
+    when none is feasible), and the objectives; ``start``: (pattern, x0) to start from."""
+    best: tuple[float, _Objective, np.ndarray] | None = None
+    objs = []
+    for pattern in patterns:
+        obj = _Objective(p, pattern[0], pattern[1], mode)
+        objs.append(obj)
+        x0 = start[1] if start is not None and start[0] == pattern else None
+        x, f = _search(obj, dims, seed, maxiter, popsize, x0)
+        if f < _INFEASIBLE and (best is None or f < best[0]):
+            best = (f, obj, x)
+    return best, objs
 
 
 # ---------------------------------------------------------------------------- structure
@@ -768,14 +751,15 @@ def _patterns(
     return [(1.0, -1.0), (-1.0, -1.0)], False, notes
 
 
-def _infeasible(
-    objs: list[_Objective], box: tuple[np.ndarray, np.ndarray], robot: Robot, det_margin: float
-) -> GainError:
-    """The GainError for a search that found no gains meeting the conditions."""
+def _least_violating(
+    objs: list[_Objective],
+) -> tuple[Gains, str, float, np.ndarray | None, str] | None:
+    """Of the least violating gains the objectives saw (None if they saw none): the gains,
+    their worst constraint, its margin, the configuration where it is worst and " at q =
+    ..." naming it."""
     least = min((o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None)
-    where = domain_text(robot.coordinate_names, box)
     if least is None:
-        return GainError(f"no gains could be evaluated on the domain {where}")
+        return None
     _, g, marg = least
     name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
     at = (
@@ -783,6 +767,18 @@ def _infeasible(
         if q is None
         else " at q = " + np.array2string(np.asarray(q), precision=4, separator=", ")
     )
+    return g, name, val, q, at
+
+
+def _infeasible(
+    objs: list[_Objective], box: tuple[np.ndarray, np.ndarray], robot: Robot, det_margin: float
+) -> GainError:
+    """The GainError for a search that found no gains meeting the conditions."""
+    least = _least_violating(objs)
+    where = domain_text(robot.coordinate_names, box)
+    if least is None:
+        return GainError(f"no gains could be evaluated on the domain {where}")
+    g, name, val, q, at = least
     what = {
         "A5": f"det K(q_u)/det K(q_u*) >= {det_margin:g} (well-posedness with a margin): the "
         f"best gains found still reach {val + det_margin:.3g}{at}, so K(q_u) becomes "
@@ -913,18 +909,7 @@ class DomainSearch(Result):
             "domain": {"lower": self.domain[0], "upper": self.domain[1]},
             "feasible": {"lower": self.feasible[0], "upper": self.feasible[1]},
             "start": {"lower": self.start[0], "upper": self.start[1]},
-            "sides": [
-                {
-                    "coordinate": d.coordinate,
-                    "side": d.side,
-                    "bound": d.bound,
-                    "reason": d.reason,
-                    "detail": d.detail,
-                    "q": d.q,
-                    "feasible_bound": d.feasible_bound,
-                }
-                for d in self.sides
-            ],
+            "sides": [asdict(d) for d in self.sides],
             "probes": self.probes,
             "wall_time": self.wall_time,
         }
@@ -934,20 +919,14 @@ def _coupling_cap(robot: Robot, q_star: np.ndarray, i: int, sign: float, width: 
     """The distance from q*_i (towards ``sign``) at which the smallest singular value of
     m_aa^-1 m_au(q_u) first falls under :data:`RANK_FLOOR` of its value at q*, on
     :data:`RANK_GRID` points of the half-width (``width`` if it never does)."""
-
-    def sv(q: np.ndarray) -> float:
-        X = robot.coupling_matrix(q)
-        return float(np.linalg.svd(X, compute_uv=False).min())
-
-    ref = sv(q_star)
-    if not ref > 0.0:
+    ts = np.linspace(0.0, width, RANK_GRID + 1)
+    qs = np.tile(q_star, (len(ts), 1))
+    qs[:, i] += sign * ts
+    sv = np.linalg.svd(_Bank(robot, qs).X, compute_uv=False).min(axis=1)
+    if not sv[0] > 0.0:
         return width
-    for t in np.linspace(0.0, width, RANK_GRID + 1)[1:]:
-        q = q_star.copy()
-        q[i] += sign * t
-        if sv(q) < RANK_FLOOR * ref:
-            return float(t)
-    return width
+    low = np.flatnonzero(sv[1:] < RANK_FLOOR * sv[0])
+    return float(ts[1 + low[0]]) if low.size else width
 
 
 def _stopper(obj: _Objective) -> Callable[[object], None]:
@@ -1021,8 +1000,6 @@ class _DomainSearch:
         """Whether gains meeting A5 and A7 on the samples of box(ext) were found by a small
         differential evolution (stopped at the first feasible candidate; the last feasible
         gains are tried first)."""
-        from scipy.optimize import differential_evolution
-
         self.probes += 1
         p = self.make(self.box(ext))
         order = list(self.patterns)
@@ -1036,17 +1013,9 @@ class _DomainSearch:
             if self.hint is not None and self.hint[0] == pattern:
                 obj(self.hint[1])
             if obj.found is None:
-                differential_evolution(
-                    obj,
-                    _bounds(self.dims),
-                    seed=self.seed,
-                    maxiter=PROBE_MAXITER,
-                    popsize=PROBE_POPSIZE,
-                    tol=0.0,
-                    polish=False,
-                    init="latinhypercube",
-                    updating="immediate",
-                    callback=_stopper(obj),
+                stop = _stopper(obj)
+                _evolve(
+                    obj, self.dims, self.seed, PROBE_MAXITER, PROBE_POPSIZE, tol=0.0, callback=stop
                 )
             if obj.found is not None:
                 self.hint = (pattern, obj.found)
@@ -1054,14 +1023,10 @@ class _DomainSearch:
         return False, objs
 
     def _why(self, objs: list[_Objective], det_margin: float) -> tuple[str, str, np.ndarray | None]:
-        least = min(
-            (o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None
-        )
+        least = _least_violating(objs)
         if least is None:
             return "A5", "no gains could be evaluated just beyond", None
-        _, g, marg = least
-        name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
-        at = "" if q is None else " at q = " + np.array2string(q, precision=4, separator=", ")
+        _, name, val, q, at = least
         if name in ("A5", "distinct"):
             text = (
                 f"just beyond, no gains were found keeping det K(q_u)/det K(q_u*) >= "
@@ -1190,7 +1155,12 @@ def _weights(objective: object) -> dict[str, float] | None:
 
 
 def _check_options(
-    objective: object, lemma1: object, det_margin: object, maxiter: object, popsize: object
+    objective: object,
+    lemma1: object,
+    det_margin: object,
+    maxiter: object,
+    popsize: object,
+    mix_evaluations: object,
 ) -> None:
     _weights(objective)
     if (
@@ -1203,7 +1173,12 @@ def _check_options(
         isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
     ):
         raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
-    for name, val, lo in (("maxiter", maxiter, 1), ("popsize", popsize, 4)):
+    integers = (
+        ("maxiter", maxiter, 1),
+        ("popsize", popsize, 4),
+        ("mix_evaluations", mix_evaluations, 1),
+    )
+    for name, val, lo in integers:
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
             raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
 
@@ -1340,15 +1315,7 @@ def tune_gains(
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     samples, seed = validation.samples(samples), validation.seed(seed)
-    _check_options(objective, lemma1, det_margin, maxiter, popsize)
-    if (
-        isinstance(mix_evaluations, bool)
-        or not isinstance(mix_evaluations, (int, np.integer))
-        or mix_evaluations < 1
-    ):
-        raise ConfigurationError(
-            f"mix_evaluations must be a positive integer, got {mix_evaluations!r}"
-        )
+    _check_options(objective, lemma1, det_margin, maxiter, popsize, mix_evaluations)
     weights = _weights(objective)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
@@ -1368,27 +1335,16 @@ def tune_gains(
     dims = 1 + 3 * (robot.m if diag else 1)
     label = "decay" if weights else str(objective)
 
-    def make(box: tuple[np.ndarray, np.ndarray], probe: bool = False) -> _Problem:
-        return _problem(
-            robot,
-            q_eq,
-            bool(cancel_potential),
-            report,
-            box,
-            samples,
-            seed,
-            float(det_margin),
-            diag,
-            label,
-            limit,
-            probe,
-        )
+    make = functools.partial(
+        _problem, robot, q_eq, bool(cancel_potential), report, samples=samples, seed=seed,
+        det_margin=float(det_margin), diagonal=diag, objective=label, limit=limit,
+    )  # fmt: skip
 
     search: DomainSearch | None = None
     hint: tuple[tuple[float, float], np.ndarray] | None = None
     if domain is None:
         finder = _DomainSearch(
-            robot, q_eq, lambda b: make(b, True), patterns, dims, seed, sigma < 0
+            robot, q_eq, functools.partial(make, probe=True), patterns, dims, seed, sigma < 0
         )
         _, search, _ = finder.run(float(det_margin))
         box, hint = search.domain, finder.hint
@@ -1396,15 +1352,7 @@ def tune_gains(
         box = validation.domain(robot, domain, centre=q_eq)
         validation.require_inside(robot, q_eq, box)
     p = make(box)
-    best: tuple[float, _Objective, np.ndarray] | None = None
-    objs = []
-    for ka, sku in patterns:
-        obj = _Objective(p, ka, sku)
-        objs.append(obj)
-        x0 = hint[1] if hint is not None and hint[0] == (ka, sku) else None
-        x, f = _search(obj, dims, seed, int(maxiter), int(popsize), x0)
-        if f < _INFEASIBLE and (best is None or f < best[0]):
-            best = (f, obj, x)
+    best, objs = _best(p, patterns, "objective", dims, seed, int(maxiter), int(popsize), hint)
     if best is None:
         raise _infeasible(objs, box, robot, float(det_margin))
     if limit is not None and label == "decay" and not weights:
@@ -1421,14 +1369,10 @@ def tune_gains(
         gains = mix.run(best[2])
         mixed = (_mix_label(weights), mix)
     evaluations = sum(o.evaluations for o in objs) + (mixed[1].evaluations if mixed else 0)
-    p = _replace_objective(p, label)
+    p = replace(p, objective=label)
     return _result(
         p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations, t0, search
     )
-
-
-def _replace_objective(p: _Problem, label: str) -> _Problem:
-    return replace(p, objective=label)
 
 
 def _limited_search(
@@ -1448,13 +1392,8 @@ def _limited_search(
     fraction, kept = _limited_region(p, g0)
     if kept >= 1.0:
         return best, False
-    out: tuple[float, _Objective, np.ndarray] | None = None
-    for ka, sku in patterns:
-        obj = _Objective(p, ka, sku, mode="limited")
-        x0 = best[2] if (ka, sku) == (best[1].ka, best[1].sku) else None
-        x, f = _search(obj, dims, seed, maxiter, popsize, x0)
-        if f < _INFEASIBLE and (out is None or f < out[0]):
-            out = (f, obj, x)
+    start = ((best[1].ka, best[1].sku), best[2])
+    out, _ = _best(p, patterns, "limited", dims, seed, maxiter, popsize, start)
     if out is None:  # pragma: no cover - x0 is feasible
         return best, False
     g = out[1].gains(out[2])
@@ -1615,13 +1554,11 @@ class _Mix:
             t = self._terms(np.asarray(x, dtype=float))
             return _INFEASIBLE if t is None else -self.value(*t)
 
-        k = (len(x0) - 1) // 3
-        names = ["ku"] + ["KP"] * k + ["KI"] * k + ["KD"] * k
         res = minimize(
             f,
             x0,
             method="Nelder-Mead",
-            bounds=[LOG_BOUNDS[n] for n in names],
+            bounds=_bounds(len(x0)),
             options={"maxfev": self.budget, "xatol": 1e-4, "fatol": 1e-6},
         )
         best = np.asarray(res.x) if float(res.fun) < -self.value(*start) else x0
