@@ -75,6 +75,7 @@ __all__ = [
     "coupling",
     "drift_and_gain",
     "evaluate_many",
+    "evaluate_outputs",
     "exact_torque",
     "field",
     "field_many",
