@@ -85,6 +85,9 @@ _LAZY = {
     "LimitReport": "simulation",
     "Trajectory": "simulation",
     "simulate": "simulation",
+    "Feedback": "simulation",
+    "Physics": "simulation",
+    "Solver": "simulation",
     "ActuationTable": "analysis",
     "RegionEstimate": "analysis",
     "TuningResult": "analysis",
@@ -138,7 +141,15 @@ if TYPE_CHECKING:
     from .models import bundled_models, load_model
     from .reports import Result
     from .scenarios import SEC_6_2, Scenario
-    from .simulation import Controller, LimitReport, Trajectory, simulate
+    from .simulation import (
+        Controller,
+        Feedback,
+        LimitReport,
+        Physics,
+        Solver,
+        Trajectory,
+        simulate,
+    )
 
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
@@ -159,6 +170,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "EquilibriumError",
     "EquilibriumTable",
     "ExtraUnavailable",
+    "Feedback",
     "FrameBudgetWarning",
     "GainError",
     "GainReport",
@@ -177,6 +189,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "NotInClassError",
     "NotSelfContained",
     "PIDPBC",
+    "Physics",
     "PidPbcError",
     "PidPbcWarning",
     "RegionEstimate",
@@ -187,6 +200,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "Scenario",
     "Scenarios",
     "SimulationError",
+    "Solver",
     "Spring",
     "Trajectory",
     "TrajectoryFileError",

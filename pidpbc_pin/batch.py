@@ -45,7 +45,7 @@ import uuid
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDict, cast, overload
 
 import numpy as np
@@ -55,7 +55,8 @@ from .errors import BatchError, BatchInterrupted, ConfigurationError, PidPbcErro
 from .reports import Result, Table
 from .robot import Robot
 from .simulation import STATUSES, Trajectory, simulate
-from .simulation.options import make_options
+from .simulation.options import DEPRECATED, GROUPS, make_options, resolve, set_field
+from .simulation.options import given as field_given
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -92,7 +93,7 @@ Keywords: TypeAlias = "dict[str, Any]"
 #: What ``simulate_many(..., backend=)`` accepts: None or "joblib" (local processes), "dask"
 #: (the current ``dask.distributed`` Client) or a ``dask.distributed.Client``.
 Backend: TypeAlias = "str | Client | None"
-#: What ``simulate(..., disturbance=)`` accepts: a constant (m,) or a function of t [s].
+#: What ``Physics(disturbance=)`` of ``simulate`` accepts: a constant (m,) or a function of t [s].
 Disturbance: TypeAlias = "ArrayLike | Callable[[float], ArrayLike] | None"
 
 
@@ -650,7 +651,7 @@ def _run_chunk(
         wall0, cpu0 = time.perf_counter(), time.process_time()
         traj = None
         try:
-            traj = simulate(ctrl, q0, v0=v0, **{**common, **extra})
+            traj = simulate(ctrl, q0, v0=v0, **_keywords(common, extra))
             row = _summarise(index, traj, settling)
         except Exception as exc:  # one bad run must not stop the batch: it is its row's status
             row = _no_result(index, "error", f"{type(exc).__name__}: {exc}", n, m)
@@ -815,15 +816,15 @@ def _check_keywords(keys: Iterable[str], what: str, accepted: set[str] | None) -
 
 
 def _simulate_keywords() -> set[str] | None:
-    """simulate()'s keyword names (None when it takes any keyword)."""
+    """simulate()'s keyword names, its deprecated ones included (``**deprecated`` takes
+    exactly those of :data:`~pidpbc_pin.simulation.options.DEPRECATED`)."""
     params = inspect.signature(simulate).parameters.values()
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
-        return None
     return {
         p.name
         for p in params
-        if p.kind is not inspect.Parameter.POSITIONAL_ONLY and p.name not in _RESERVED
-    }
+        if p.kind not in (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.VAR_KEYWORD)
+        and p.name not in _RESERVED
+    } | set(DEPRECATED)
 
 
 def _spawn_seeds(seed: int, N: int) -> list[int]:
@@ -895,7 +896,7 @@ def _plan(
                 f"{arg}= needs simulate({key}=...), which this version of simulate() does "
                 "not accept"
             )
-        if key in common:
+        if key in common or (key in DEPRECATED and field_given(common, key)):
             raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
         if arg == "seeds" and _is_one_seed(value):
             continue  # spawned once N is known
@@ -965,12 +966,12 @@ def _extras(
                     f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
                 )
             _check_keywords(val, f"options[{i}]", accepted)
-            clash = set(val) & given
+            clash = {k for k in given if k in val or (k in DEPRECATED and field_given(val, k))}
             if clash:
                 raise ConfigurationError(
                     f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
                 )
-            extras[i].update(val)
+            extras[i].update(resolve(val, stacklevel=4, complete=False))  # old keywords warn
     return extras
 
 
@@ -1026,9 +1027,28 @@ def _simulate_defaults() -> Keywords:
     }
 
 
+def _keywords(common: Keywords, extra: Keywords) -> Keywords:
+    """One run's simulate() keywords: the common ones, then the run's own. A group given
+    per run (``options[i]``) refines the common one field by field (its fields away from
+    their defaults replace the common ones); a per-run disturbance (``disturbances=``) is
+    set in the run's ``Physics``."""
+    kw = dict(common)
+    for key, value in extra.items():
+        group = kw.get(key)
+        if key in DEPRECATED:
+            kw = set_field(kw, key, value)
+        elif key in GROUPS and isinstance(value, GROUPS[key]) and isinstance(group, GROUPS[key]):
+            mine = {key: value}
+            changed = {f: getattr(value, f) for f in DEPRECATED if field_given(mine, f)}
+            kw[key] = replace(group, **changed)
+        else:
+            kw[key] = value
+    return kw
+
+
 def _validate_run(ctrl: Controller, plan: _Plan, i: int, extra: Keywords) -> None:
     """simulate()'s own validation of run i's arguments (nothing is integrated)."""
-    kw = {**_simulate_defaults(), **plan.common, **extra}
+    kw = {**_simulate_defaults(), **_keywords(plan.common, extra)}
     t_final, setpoints = kw.pop("t_final"), kw.pop("setpoints")
     make_options(ctrl, plan.q0s[i], plan.v0s[i], t_final, setpoints, kw)
 
@@ -1275,7 +1295,7 @@ def simulate_many(
     one entry per run. Every argument with more than one entry must have the same number N
     (a :class:`~pidpbc_pin.ConfigurationError` names each argument and its size); with
     none of them N = 1. A variation shared by every run is a common keyword instead
-    (``plant=robot``, ``disturbance=...``, ``t_final=...``).
+    (``plant=robot``, ``physics=Physics(disturbance=...)``, ``t_final=...``).
 
     Args:
         ctrl: the controller (a :class:`~pidpbc_pin.PIDPBC` or any controller
@@ -1286,15 +1306,18 @@ def simulate_many(
         v0s: initial velocities (N, n) or (n,) [m/s]/[rad/s]; default zero.
         plants: per-run plants, one :class:`~pidpbc_pin.Robot` per run (``simulate(...,
             plant=)``: the motion of run i comes from ``plants[i]``).
-        disturbances: per-run ``simulate(..., disturbance=)`` values.
+        disturbances: per-run ``Physics(disturbance=)`` values (set in the common
+            ``physics=`` group, or its defaults).
         seeds: per-run ``simulate(..., seed=)`` values, or one seed (an int, a
             ``numpy.random.Generator`` or a ``numpy.random.SeedSequence``) from which N
             independent seeds are spawned (``numpy.random.SeedSequence(s).spawn(N)``, s the
             integer it stands for: :func:`~pidpbc_pin.validation.seed`; a Generator is drawn
             from once per call). Every seed, common or per run, is resolved to its integer
             in this process, in input order, before the runs start.
-        options: per-run dicts of further ``simulate`` keywords (e.g. ``{"z1_0": ...}``,
-            ``{"setpoints": [...]}``), over the common ones.
+        options: per-run dicts of further ``simulate`` keywords (e.g.
+            ``{"feedback": Feedback(z1_0=...)}``, ``{"setpoints": [...]}``), over the common
+            ones; a group refines the common one field by field (its fields away from
+            their defaults replace the common ones).
         n_jobs: joblib worker processes: -1 all cores, -k all but k - 1, 1 serial in this
             process (no worker). Not used with a Dask backend (the cluster's threads are).
         backend: ``None`` or ``"joblib"``: local processes (joblib's loky); ``"dask"``: the
@@ -1315,8 +1338,9 @@ def simulate_many(
             ``"raise"`` (default) a :class:`~pidpbc_pin.errors.BatchError` carrying the
             partial result, ``"keep"`` return that partial result. Ctrl-C raises
             :class:`~pidpbc_pin.errors.BatchInterrupted` either way.
-        kwargs: ``simulate`` keywords common to all runs (``t_final``, ``n_out``,
-            ``setpoints``, ``rtol``...).
+        kwargs: ``simulate`` keywords common to all runs (``t_final``, ``setpoints``,
+            ``solver=Solver(n_out=..., rtol=...)``...); the keywords deprecated in
+            ``simulate`` warn here, once, and are moved into their groups.
 
     Returns:
         A :class:`BatchResult`, one row per run in input order. A run that raised (a start
@@ -1365,7 +1389,7 @@ def simulate_many(
         >>> robot = pp.load_model("cart_pendulum_incline")
         >>> ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, [0.0, 0.0], cancel_potential=False)
         >>> q0s = [[0.3, -0.6], [0.1, 0.4]]
-        >>> runs = pp.simulate_many(ctrl, q0s, t_final=2.0, n_out=2, n_jobs=1)
+        >>> runs = pp.simulate_many(ctrl, q0s, t_final=2.0, solver=pp.Solver(n_out=2), n_jobs=1)
         >>> len(runs), runs.counts()
         (2, {'success': 2})
     """
@@ -1377,7 +1401,7 @@ def simulate_many(
         v0s,
         {"plants": plants, "disturbances": disturbances, "seeds": seeds},
         options,
-        dict(kwargs),
+        resolve(kwargs, stacklevel=2, complete=False),  # old keywords warn here, once
         settling,
     )
     kind, client, workers = _backend(backend, n_jobs, plan.N)

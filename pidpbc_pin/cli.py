@@ -73,7 +73,7 @@ from .errors import UsageError as _Usage
 from .reports import jsonable
 from .robot import Robot
 from .scenarios import SEC_6_2
-from .simulation import simulate
+from .simulation import Feedback, simulate
 from .viz import meshcat as viz_meshcat
 from .viz import plots
 
@@ -595,7 +595,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             v0,
             t_final=args.t_final,
             setpoints=setpoints,
-            control_period=args.control_period,
+            feedback=Feedback(control_period=args.control_period),
             progress=progress,
         )
     files = _write_outputs(traj, out, robot.name, not args.quiet)

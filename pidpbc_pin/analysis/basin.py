@@ -34,6 +34,7 @@ import numpy as np
 from .. import validation
 from .._lazy import LazyModule
 from ..batch import simulate_many
+from ..simulation.options import given, set_field
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
 from ._types import GridLike
@@ -409,8 +410,8 @@ def basin_map(
         n_jobs, backend: as for :func:`~pidpbc_pin.simulate_many`.
         progress: a tqdm bar on stderr counting the runs (``simulate_many``'s).
         kwargs: further ``simulate`` keywords common to every run (``plant=``,
-            ``torque_limits=``, ``rtol=``...); ``n_out`` defaults to 51 (only the final
-            state is used).
+            ``torque_limits=``, ``solver=Solver(rtol=...)``...); the solver's ``n_out``
+            defaults to 51 (only the final state is used).
 
     Returns:
         A :class:`BasinMap`.
@@ -430,7 +431,8 @@ def basin_map(
     tolerance = validation.positive("tolerance", tolerance, unit="[rad]/[m]")
     q0, axes, values = grid_states(ctrl, grid)
     v0 = None if v0 is None else np.array(robot.check_vector(v0, "v0"))
-    kwargs.setdefault("n_out", 51)
+    if not given(kwargs, "n_out"):
+        kwargs = set_field(kwargs, "n_out", 51)
     progress = validation.flag("progress", progress)
     runs = simulate_many(
         ctrl,

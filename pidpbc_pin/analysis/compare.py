@@ -13,8 +13,8 @@ estimated domains of attraction): for each controller one row of
   the model (+-20 % on every mass and length of a bundled model through
   ``pp.load_model(name, **params)``, else every link's mass and inertia scaled), with
   seeded sensor noise on a sampled-data loop, and with the torque saturated, each from the
-  engine's plant options (``plant=``, ``measurement_noise=`` with ``control_period=``,
-  ``torque_limits=``).
+  engine's plant options (``plant=``, ``feedback=Feedback(control_period=...,
+  measurement_noise=...)``, ``torque_limits=``).
 
 Every run is seeded and deterministic: the same call gives the same table.
 """
@@ -36,7 +36,13 @@ from ..errors import ConfigurationError, PidPbcError
 from ..models import MODELS, load_model, urdf_path
 from ..reports import Result, Table
 from ..robot import Robot
-from ..simulation import CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION
+from ..simulation import (
+    CONVERGENCE_Q_TOL,
+    CONVERGENCE_V_TOL,
+    SETTLE_FRACTION,
+    Feedback,
+    Solver,
+)
 from ._types import DomainLike, GridLike, NoiseLike
 from .basin import BasinMap, basin_map
 from .region import RegionEstimate, region_of_attraction
@@ -576,7 +582,12 @@ def _converged(traj: Trajectory | None, tolerance: float) -> bool:
 
 def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns:
     runs = simulate_many(
-        ctrl, sc.q0, t_final=t_final, n_out=1001, keep_trajectories=True, n_jobs=sc.n_jobs
+        ctrl,
+        sc.q0,
+        t_final=t_final,
+        solver=Solver(n_out=1001),
+        keep_trajectories=True,
+        n_jobs=sc.n_jobs,
     )
     err = np.abs(runs.final_error).max(axis=1)
     assert runs.trajectories is not None  # keep_trajectories=True
@@ -628,7 +639,7 @@ def _perturbations(
             (
                 "noise",
                 f"noise {noise}",
-                {"measurement_noise": noise, "control_period": sc.control_period},
+                {"feedback": Feedback(control_period=sc.control_period, measurement_noise=noise)},
             )
         )
     if limit is not None:
@@ -656,14 +667,14 @@ def _robust(
         return [], [], []
     seeds = np.random.SeedSequence(sc.seed).spawn(len(q0s))
     for opt, s in zip(options, seeds, strict=True):
-        if "measurement_noise" in opt:
+        if "feedback" in opt:  # the noisy runs
             opt["seed"] = int(s.generate_state(1)[0])
     runs = simulate_many(
         ctrl,
         np.array(q0s),
         options=options,
         t_final=t_final,
-        n_out=101,
+        solver=Solver(n_out=101),
         n_jobs=sc.n_jobs,
         keep_trajectories=True,
     )

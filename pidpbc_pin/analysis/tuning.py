@@ -42,7 +42,7 @@ from ..controller import PIDPBC, Gains
 from ..errors import ConfigurationError, GainError, PidPbcError
 from ..reports import Result, domain_text, evidence
 from ..robot import Robot
-from ..simulation import simulate
+from ..simulation import Solver, simulate
 from ._types import DomainLike
 from .region import (
     DET_MARGIN,
@@ -187,7 +187,7 @@ def nominal_run(
             region = region_of_attraction(ctrl, (lo, hi), samples=512)
         q0 = _nominal_start(region, q_star, step)
     q0 = robot.check_vector(q0, "q0")
-    traj = simulate(ctrl, q0, t_final=t_final, n_out=401, rtol=1e-8, atol=1e-10)
+    traj = simulate(ctrl, q0, t_final=t_final, solver=Solver(n_out=401, rtol=1e-8, atol=1e-10))
     peak = np.abs(traj.tau).max(axis=0) if len(traj) else np.full(robot.m, np.nan)
     err = float(np.abs(traj.q[-1] - ctrl.q_star).max()) if len(traj) else float("nan")
     return NominalRun(

@@ -2,7 +2,8 @@
 
 - :mod:`.protocol`: what the engine needs of a controller (:class:`Controller` and the
   optional members);
-- :mod:`.options`: every option of :func:`simulate`, validated once into a frozen dataclass;
+- :mod:`.options`: every option of :func:`simulate`: the groups :class:`Solver`,
+  :class:`Feedback` and :class:`Physics`, validated once into a frozen dataclass;
 - :mod:`.plant`: the robot that moves (damping, disturbance, saturation);
 - :mod:`.closed_loop`: state layout, vector field, records;
 - :mod:`.continuous` and :mod:`.sampled`: the two ways of running it;
@@ -13,6 +14,7 @@ Nothing here imports ``scipy.integrate`` until a run starts.
 
 from . import mujoco as mujoco  # registers engine="mujoco" in engine.ENGINES (MuJoCo loads on use)
 from .engine import simulate
+from .options import Feedback, Physics, Solver
 from .protocol import (
     Controller,
     SupportsAuxiliary,
@@ -45,7 +47,10 @@ __all__ = [
     "STATUSES",
     "Controller",
     "Convergence",
+    "Feedback",
     "LimitReport",
+    "Physics",
+    "Solver",
     "SupportsAuxiliary",
     "SupportsDiagnostics",
     "SupportsForms",

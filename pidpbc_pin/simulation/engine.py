@@ -1,10 +1,13 @@
-"""``simulate``: validate the options, run the closed loop, assemble the :class:`Trajectory`."""
+"""``simulate``: validate the options, run the closed loop, assemble the :class:`Trajectory`.
+
+Its options beyond the contract's keywords come in three groups (:class:`Solver`,
+:class:`Feedback`, :class:`Physics`, defined with their checks in :mod:`.options`)."""
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,7 +22,7 @@ from .closed_loop import (
     stop_message,
 )
 from .continuous import run_continuous
-from .options import Options, make_options
+from .options import Feedback, Options, Physics, Solver, make_options, resolve
 from .sampled import run_sampled
 from .trajectory import Trajectory
 
@@ -67,30 +70,15 @@ def simulate(
     t_final: float = 10.0,
     setpoints: Iterable[tuple[float, ArrayLike]] | None = (),
     *,
-    z1_0: ArrayLike | None = None,
-    z2_0: ArrayLike | None = None,
-    xi0: ArrayLike | None = None,
-    form: str | None = None,
-    control_period: float | None = None,
-    t_eval: ArrayLike | None = None,
-    n_out: int = 1001,
-    method: str = "DOP853",
-    rtol: float = 1e-9,
-    atol: float = 1e-11,
-    max_step: float = np.inf,
-    det_threshold: float = 1e-3,
-    max_state_norm: float = 1e4,
-    max_steps: int | None = 1_000_000,
-    record_dissipation: bool = False,
-    progress: Callable[[float, float], None] | None = None,
     plant: Robot | None = None,
-    damping: bool = True,
-    disturbance: ArrayLike | Callable[[float], ArrayLike] | None = None,
-    measurement_noise: ArrayLike | None = None,
-    seed: SeedLike = None,
     torque_limits: TorqueLimits = None,
     engine: str = "pinocchio",
-    joint_limits: str = "refuse",
+    seed: SeedLike = None,
+    progress: Callable[[float, float], None] | None = None,
+    solver: Solver | None = None,
+    feedback: Feedback | None = None,
+    physics: Physics | None = None,
+    **deprecated: Any,
 ) -> Trajectory:
     """Simulate a robot in closed loop with a controller, from (q0, v0).
 
@@ -137,7 +125,7 @@ def simulate(
     each; the trajectory then coincides with the static feedback ``form="static"``, where
     :math:`z_1` is replaced by eq. (24) [z11] with the :math:`\\kappa` of the set point in force.
 
-    **Sampled data.** With ``control_period=T`` the controller runs at the instants
+    **Sampled data.** With ``feedback=Feedback(control_period=T)`` the controller runs at the instants
     :math:`t_k = kT` only: it measures :math:`(q, \\dot q)(t_k)`, updates its integrator by
     the trapezoidal (Tustin) rule :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} +
     y_{d,k})` (and the filter of eq. (17) [appdif] by its Tustin discretisation), and holds
@@ -159,7 +147,8 @@ def simulate(
 
     - ``"singular_gain"``: :math:`\\det K(q_u)\\,\\mathrm{sign}(\\det K(q_u(0))) / |\\det
       K(q_u(0))|` falls to ``det_threshold``: the control law (eq. (14) [bark]) is becoming
-      singular because A5 fails along the motion (disable with ``det_threshold=0``);
+      singular because A5 fails along the motion (disable with
+      ``solver=Solver(det_threshold=0)``);
     - ``"diverged"``: :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` reaches
       ``max_state_norm``;
     - ``"nan"``: the controller or the dynamics returned NaN or inf;
@@ -199,50 +188,8 @@ def simulate(
             ``0 < t_1 < t_2 < ... < t_final`` [s]; each ``q_star`` is a full configuration
             (n,) or the actuated part (m,) only (the unactuated part is kept). Each must be
             assignable (``ctrl.with_setpoint``, Prop. 2). ``None`` or ``()``: none.
-        xi0: initial controller state (``state_size``,); default ``ctrl.initial_state(q0, v0)``.
-        z1_0: PID-PBC integrator initial condition (m,); default ``ctrl.initial_integrator(q0)``
-            (eq. (26) [z10] with cancellation, its Prop. 4 counterpart without). Another value
-            regulates to another equilibrium (or none).
-        z2_0: filter initial condition (m,) for ``derivative="filtered"``; default
-            ``ctrl.initial_filter_state(q0, v0)``.
-        form: ``"integrator"`` (z1 integrated, the dynamic PID of eq. (11) [pidcon1]) or
-            ``"static"`` (z1 replaced by eq. (24) [z11], ``ctrl.initial_integrator``); ``None``: the
-            controller's own (``ctrl.with_form``).
-        control_period: sampling period T [s] of a sampled-data controller, or ``None``
-            for the continuous controller.
-        t_eval: output times [s] within [0, t_final]; the start, end, stop and set-point
-            change instants are added. Default: ``n_out`` equally spaced times.
-        n_out: number of equally spaced output times when ``t_eval`` is ``None``, 2 to
-            10**7.
-        method: scipy integrator, one of ``DOP853`` (default; explicit, order 8, best for
-            these tolerances), ``RK45``, ``RK23``, ``Radau``, ``BDF``, ``LSODA``.
-        rtol, atol: integrator tolerances.
-        max_step: largest step [s], >= 1e-6 s and at most 10**8 steps in ``t_final``.
-        det_threshold: relative level of :math:`\\det K` that stops the run (see above).
-        max_state_norm: bound on :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` [m], [rad],
-            [m/s], [rad/s] that stops the run as diverged. The default 1e4 is beyond the
-            motion of a regulated robot (a reaction wheel may legitimately spin at 1e3
-            rad/s); a lower bound stops a runaway sooner, before it makes the integrator
-            crawl; ``inf`` removes the bound (a runaway then ends as ``"nan"`` or by the
-            step budget and its pace check).
-        max_steps: budget of integrator steps for the whole run (``None``: unlimited, and
-            no pace check); exhausting it, or a pace that cannot meet it, stops the run as
-            ``"integration_failed"`` (see Stops); a sampled-data run that needs more fixed
-            steps is refused up front (not counted with ``engine="mujoco"``).
-        record_dissipation: also integrate :math:`\\int_0^t |y_d|^2_{K_P}\\,ds` as an extra
-            state (:attr:`Trajectory.dissipation`), for checking eq. (29) [dotu] in integrated form.
-        progress: ``progress(t, t_final)`` called after integrator steps, at most every 1 %
-            of ``t_final``.
         plant: the :class:`~pidpbc_pin.Robot` that moves (same joint names, order and kinds
             as ``ctrl.robot``); default ``ctrl.robot``.
-        damping: apply the plant URDF's ``<dynamics damping>`` as :math:`-D\\dot q`.
-        disturbance: matched disturbance torque added to the applied tau: constant (m,) or
-            a callable ``t -> (m,)`` [N] or [N m].
-        measurement_noise: std of the noise on (q, qdot) seen by a sampled-data controller:
-            a number, a (2n,) array or a pair (std_q, std_qdot) [m], [rad], [m/s], [rad/s].
-        seed: seed of the measurement noise: an integer >= 0, a ``numpy.random.Generator``
-            (drawn from once, when the run starts) or a ``numpy.random.SeedSequence``
-            (:func:`pidpbc_pin.validation.seed`); ``None``: fresh noise every run.
         torque_limits: ``None``, (m,) limits [N] or [N m] (``inf``: none) or ``"urdf"``
             (the plant's effort limits): the applied torque is clipped;
             :attr:`Trajectory.torque_saturation` counts the saturated samples (ticks with a
@@ -255,11 +202,27 @@ def simulate(
             a physics step is one RK4 step of the partial length from the step's start
             (error O(h^4), the run's own; no interpolation), as the Pinocchio engine's
             samples are (:func:`~pidpbc_pin.simulation.mujoco.run_mujoco`).
-        joint_limits: q0 and every set point must lie within the URDF position limits
-            (``Robot.position_limits``): ``"refuse"`` (default) raises a ConfigurationError
-            naming the coordinate, ``"warn"`` warns (``JointLimitWarning``) and simulates,
-            ``"ignore"`` does not check. The motion itself is not limited (Pinocchio has no
-            joint stops).
+        seed: seed of the measurement noise: an integer >= 0, a ``numpy.random.Generator``
+            (drawn from once, when the run starts) or a ``numpy.random.SeedSequence``
+            (:func:`pidpbc_pin.validation.seed`); ``None``: fresh noise every run.
+        progress: ``progress(t, t_final)`` called after integrator steps, at most every 1 %
+            of ``t_final``.
+        solver: a :class:`~pidpbc_pin.Solver`: ``method``, ``rtol``, ``atol``,
+            ``max_step``, the stops ``max_steps``, ``det_threshold``, ``max_state_norm``
+            (see Stops), the record ``t_eval``, ``n_out``, ``record_dissipation``;
+            ``None``: its defaults (DOP853, rtol 1e-9, atol 1e-11, 1001 samples).
+        feedback: a :class:`~pidpbc_pin.Feedback`: ``control_period`` (sampled data, see
+            above), ``measurement_noise``, ``form`` (``"integrator"`` or ``"static"``),
+            the initial controller state ``xi0`` or ``z1_0``/``z2_0``; ``None``: the
+            continuous controller in its own form from ``ctrl.initial_state(q0, v0)``.
+        physics: a :class:`~pidpbc_pin.Physics`: ``damping`` (URDF damping applied,
+            default True), ``disturbance``, ``joint_limits`` (``"refuse"``, ``"warn"``,
+            ``"ignore"``); ``None``: its defaults.
+        deprecated: the fields of the three groups as keywords of their own (``rtol=``,
+            ``control_period=``, ``damping=``...: :data:`~pidpbc_pin.simulation.options.
+            DEPRECATED`), as before this release: they still work, with a
+            ``DeprecationWarning`` naming the new spelling, and will be removed in the next
+            release. One of them together with its group is a ConfigurationError.
 
     Returns:
         The :class:`Trajectory`; check :attr:`Trajectory.status`.
@@ -272,13 +235,16 @@ def simulate(
             wrong shapes, NaN or inf in q0, v0, z1_0, z2_0, t_eval, bad t_final,
             tolerances, period, method or form, set-point times not increasing within
             (0, t_final), a plant with other joints, bad plant options, t_final above
-            1e9 s, a sampled-data run needing more fixed steps than ``max_steps``.
+            1e9 s, a sampled-data run needing more fixed steps than ``max_steps``, a
+            deprecated keyword given together with its group, a group of the wrong class.
+        TypeError: a keyword that simulate() does not take.
         SimulationError: a set point that is not assignable, or a control law already
             singular at the initial state.
     """
     kw = dict(locals())
-    for name in ("ctrl", "q0", "v0", "t_final", "setpoints"):
+    for name in ("ctrl", "q0", "v0", "t_final", "setpoints", "deprecated"):
         kw.pop(name)
+    kw = resolve({**kw, **deprecated}, stacklevel=2)  # the warning names the caller's line
     opts = make_options(ctrl, q0, v0, t_final, setpoints, kw)
     runner = ENGINES.get(opts.engine)
     if runner is None:

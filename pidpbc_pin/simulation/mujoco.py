@@ -3,8 +3,8 @@
 :class:`MujocoPlant` loads the URDF a :class:`~pidpbc_pin.Robot` was built from into
 MuJoCo (``mujoco.MjModel.from_xml_string`` with a ``<mujoco><compiler/></mujoco>`` block)
 and exposes its state in the paper's coordinate order q = (q_u, q_a).
-:func:`run_mujoco` is the engine behind ``simulate(ctrl, q0, control_period=T,
-engine="mujoco")`` (and :func:`simulate_mujoco`, the same call with MuJoCo's defaults): it
+:func:`run_mujoco` is the engine behind ``simulate(ctrl, q0, engine="mujoco",
+feedback=Feedback(control_period=T))`` (and :func:`simulate_mujoco`, the same call with MuJoCo's defaults): it
 closes the loop with any controller of the engine's protocol
 (:class:`~pidpbc_pin.simulation.protocol.Controller`) as a digital controller would, with
 the Pinocchio engine's own sampled-data controller side: the torque is computed at the
@@ -71,6 +71,7 @@ from .closed_loop import (
     stop_message,
 )
 from .engine import ENGINES, simulate
+from .options import given, set_field
 from .sampled import _Ticker, _ticks
 
 if TYPE_CHECKING:
@@ -695,10 +696,12 @@ def run_mujoco(o: Options) -> Trajectory:
     if o.period <= 0.0:
         raise ConfigurationError(
             "engine='mujoco' closes the loop at a fixed control period: pass "
-            "control_period=T [s] (e.g. 1e-3)"
+            "feedback=Feedback(control_period=T) with T [s] (e.g. 1e-3)"
         )
     if o.record_dissipation:
-        raise ConfigurationError("record_dissipation is not available with engine='mujoco'")
+        raise ConfigurationError(
+            "record_dissipation (Solver) is not available with engine='mujoco'"
+        )
     check_initial_law(o)
     substeps = max(1, math.ceil(o.period / o.max_step - 1e-9))
     plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping, friction=False)
@@ -760,8 +763,9 @@ def simulate_mujoco(
 ) -> Trajectory:
     """Closed loop of a protocol controller and the robot's URDF simulated by MuJoCo.
 
-    ``simulate(ctrl, q0, v0, t_final, setpoints, control_period=T, engine="mujoco",
-    max_step=T / substeps, **options)``: at every tick :math:`t_k = kT` the controller
+    ``simulate(ctrl, q0, v0, t_final, setpoints, engine="mujoco",
+    feedback=Feedback(control_period=T, ...), solver=Solver(max_step=T / substeps, ...),
+    **options)``: at every tick :math:`t_k = kT` the controller
     measures :math:`(q, \\dot q)(t_k)`, advances its state by the Pinocchio engine's rule
     (``sampled_update``; PID-PBC: Tustin, :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1}
     + y_{d,k})`) and computes :math:`\\tau_k`, held over :math:`[t_k, t_{k+1})` (zero-order
@@ -777,9 +781,9 @@ def simulate_mujoco(
         setpoints: set-point changes ``[(t, q_star), ...]`` as in ``simulate``.
         control_period: T [s].
         substeps: physics steps per control period (an integer >= 1).
-        options: any other keyword of :func:`~pidpbc_pin.simulate` (``n_out``, ``t_eval``,
-            ``plant``, ``damping``, ``disturbance``, ``measurement_noise``, ``seed``,
-            ``torque_limits``, ``det_threshold``, ``max_state_norm``, ``progress``...).
+        options: any other keyword of :func:`~pidpbc_pin.simulate` (``plant``, ``seed``,
+            ``torque_limits``, ``progress``, ``solver``, ``feedback``, ``physics``): the
+            period and the step are set inside the ``Feedback`` and the ``Solver`` given.
 
     Returns:
         The :class:`~pidpbc_pin.simulation.Trajectory` (``engine == "mujoco"``).
@@ -788,22 +792,14 @@ def simulate_mujoco(
         isinstance(substeps, (int, np.integer)) and substeps >= 1
     ):
         raise ConfigurationError(f"substeps must be an integer >= 1, got {substeps!r}")
-    if "max_step" in options or "engine" in options:
+    if given(options, "max_step") or given(options, "control_period") or "engine" in options:
         raise ConfigurationError(
             "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
+            " (and takes control_period as its own argument, not in a Feedback)"
         )
     T = _positive(control_period, "control_period [s]")
-    return simulate(
-        ctrl,
-        q0,
-        v0,
-        t_final,
-        setpoints,
-        control_period=T,
-        max_step=T / int(substeps),
-        engine="mujoco",
-        **options,
-    )
+    kw = set_field(set_field(options, "control_period", T), "max_step", T / int(substeps))
+    return simulate(ctrl, q0, v0, t_final, setpoints, engine="mujoco", **kw)
 
 
 #: ``simulate(..., engine="mujoco")`` runs here (MuJoCo itself is imported on the first run).

@@ -1,5 +1,20 @@
 """Every option of :func:`~pidpbc_pin.simulate`, validated once into a frozen :class:`Options`.
 
+Beside the contract's keywords (``ctrl, q0, v0, t_final, setpoints``, ``plant``,
+``torque_limits``, ``engine``, ``seed``, ``progress``), ``simulate`` takes three small frozen
+groups, each checked field by field when it is made (what needs the robot or ``t_final``
+is checked by :func:`make_options`):
+
+- :class:`Solver`: how the run is integrated, when it gives up and what it records;
+- :class:`Feedback`: how the controller closes the loop (continuous or sampled, what its
+  sensors add, its form and initial state);
+- :class:`Physics`: what the plant adds to the rigid-body model (URDF damping, a matched
+  disturbance) and whether the URDF joint limits are checked.
+
+The fields keep the names of the keywords they replace (``rtol=1e-6`` became
+``solver=Solver(rtol=1e-6)``); those keywords still work for one release behind a
+``DeprecationWarning`` (:data:`DEPRECATED`, :func:`resolve`).
+
 Bad input raises :class:`~pidpbc_pin.ConfigurationError` naming the argument, what was given
 and what is accepted. Limits that keep a run from hanging on a typo:
 
@@ -17,9 +32,10 @@ and what is accepted. Limits that keep a run from hanging on a typo:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
-from collections.abc import Callable, Iterable, Sequence, Sized
+from collections.abc import Callable, Iterable, Mapping, Sequence, Sized
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol, SupportsFloat, TypedDict, cast
 
@@ -40,14 +56,21 @@ if TYPE_CHECKING:
     _DisturbanceFunction = Callable[[float], ArrayLike]
 
 __all__ = [
+    "DEPRECATED",
+    "GROUPS",
     "MAX_FIXED_STEP",
     "MAX_SAMPLES",
     "MAX_TICKS",
     "MAX_T_FINAL",
     "METHODS",
     "MIN_PERIOD",
+    "Feedback",
     "Options",
+    "Physics",
+    "Solver",
     "make_options",
+    "resolve",
+    "set_field",
 ]
 
 #: Largest number of recorded samples.
@@ -193,6 +216,13 @@ def _positive(name: str, value: object, unit: str = "") -> float:
     return val
 
 
+def _max_step(value: object) -> float:
+    step = number("max_step", value, "[s]")
+    if not step > 0:
+        raise ConfigurationError(f"max_step must be > 0 [s], got {value!r}")
+    return step
+
+
 def _time_options(
     t_final: object, control_period: object, max_step: object
 ) -> tuple[float, float, float]:
@@ -217,9 +247,7 @@ def _time_options(
                 f"control_period = {period:g} s is too small: it must be >= {MIN_PERIOD:g} s "
                 f"and give at most {MAX_TICKS:.0e} ticks in t_final = {tf:g} s"
             )
-    step = number("max_step", max_step, "[s]")
-    if not step > 0:
-        raise ConfigurationError(f"max_step must be > 0 [s], got {max_step!r}")
+    step = _max_step(max_step)
     if math.isfinite(step) and (step < MIN_PERIOD or tf / step > MAX_TICKS):
         raise ConfigurationError(
             f"max_step = {step:g} s is too small: it must be >= {MIN_PERIOD:g} s and give at "
@@ -359,11 +387,19 @@ def _controllers(
     return tuple(out)
 
 
+#: what ``Feedback(form=...)`` accepts beside None (the controller's own form)
+FORMS = ("integrator", "static")
+
+
+def _form(form: object) -> None:
+    if form is not None and form not in FORMS:
+        raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
+
+
 def _with_form(ctrl: Controller, form: object) -> Controller:
     if form is None:
         return ctrl
-    if form not in ("integrator", "static"):
-        raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
+    _form(form)
     if getattr(ctrl, "form", None) == form:
         return ctrl
     if not callable(getattr(ctrl, "with_form", None)):
@@ -379,6 +415,11 @@ class _InitialParts(Protocol):
     def initial_state(self, q0: FloatArray, v0: FloatArray, **parts: FloatArray) -> ArrayLike: ...
 
 
+def _one_initial_state(xi0: object, z1_0: object, z2_0: object) -> None:
+    if xi0 is not None and (z1_0 is not None or z2_0 is not None):
+        raise ConfigurationError("give either xi0 or z1_0 / z2_0, not both")
+
+
 def _initial_state(
     ctrl: Controller,
     q0: FloatArray,
@@ -389,8 +430,7 @@ def _initial_state(
 ) -> FloatArray:
     k = int(ctrl.state_size)
     if xi0 is not None:
-        if z1_0 is not None or z2_0 is not None:
-            raise ConfigurationError("give either xi0 or z1_0 / z2_0, not both")
+        _one_initial_state(xi0, z1_0, z2_0)
         return vector(np.atleast_1d(xi0) if k else np.asarray(xi0, float).reshape(-1), k, "xi0")
     xi: ArrayLike
     if z1_0 is None and z2_0 is None:
@@ -472,6 +512,14 @@ def _flag(name: str, value: object) -> bool:
 JOINT_LIMIT_MODES = ("refuse", "warn", "ignore")
 
 
+def _joint_limit_mode(mode: object) -> None:
+    if not isinstance(mode, str) or mode not in JOINT_LIMIT_MODES:
+        raise ConfigurationError(
+            f"joint_limits must be one of {', '.join(map(repr, JOINT_LIMIT_MODES))}, "
+            f"got {shown(mode)}"
+        )
+
+
 def _check_joint_limits(
     robot: Robot,
     q0: FloatArray,
@@ -486,11 +534,7 @@ def _check_joint_limits(
     limits; ``"warn"`` warns (:class:`~pidpbc_pin.errors.JointLimitWarning`) and goes on;
     ``"ignore"`` checks nothing. Continuous joints and joints without usable limits have none.
     """
-    if not isinstance(mode, str) or mode not in JOINT_LIMIT_MODES:
-        raise ConfigurationError(
-            f"joint_limits must be one of {', '.join(map(repr, JOINT_LIMIT_MODES))}, "
-            f"got {shown(mode)}"
-        )
+    _joint_limit_mode(mode)
     if mode == "ignore":
         return
     lo, hi = robot.position_limits()
@@ -618,7 +662,252 @@ def _torque_limits(value: object, plant: Robot) -> np.ndarray | None:
     return arr.copy()
 
 
-def plant_options(nominal: Robot, kw: dict[str, Any], period: float) -> dict[str, Any]:
+# ---------------------------------------------------------------------------- the groups
+@dataclass(frozen=True)
+class Solver:
+    """How :func:`~pidpbc_pin.simulate` integrates the closed loop, when it gives up, and
+    what it records: ``simulate(ctrl, q0, solver=Solver(rtol=1e-6, n_out=201))``.
+
+    The integration takes scipy's ``solve_ivp`` vocabulary (``method``, ``rtol``, ``atol``,
+    ``max_step``, ``t_eval``); the stops (``max_steps``, ``det_threshold``,
+    ``max_state_norm``) and the record (``n_out``, ``record_dissipation``) sit beside it,
+    as they all concern the numerics of the run rather than the robot or the controller.
+    Each field is checked when the group is made, with the message ``simulate`` gave
+    before; what needs ``t_final`` (``t_eval``, the smallest ``max_step``) is checked by
+    ``simulate``.
+
+    Attributes:
+        method: scipy integrator of the continuous controller, one of :data:`METHODS`:
+            ``"DOP853"`` (default; explicit, order 8, best for these tolerances),
+            ``"RK45"``, ``"RK23"``, ``"Radau"``, ``"BDF"``, ``"LSODA"``.
+        rtol: relative tolerance of the integrator, > 0 (default 1e-9).
+        atol: absolute tolerance of the integrator, > 0 (default 1e-11) [units of the state].
+        max_step: largest step [s], > 0 (default ``inf``); >= 1e-6 s and at most 10**8
+            steps in ``t_final``. With a ``control_period`` it also bounds the fixed RK4
+            step between ticks.
+        max_steps: budget of integrator steps for the whole run (default 10**6; ``None``:
+            unlimited, and no pace check); exhausting it, or a pace that cannot meet it,
+            stops the run as ``"integration_failed"``; a sampled-data run that needs more
+            fixed steps is refused up front.
+        det_threshold: relative level of :math:`\\det K(q_u)`, in [0, 1) (default 1e-3),
+            at which the run stops as ``"singular_gain"`` (eq. (14) [bark] becoming
+            singular); 0 disables the stop.
+        max_state_norm: bound on :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` [m], [rad],
+            [m/s], [rad/s], > 0 (default 1e4), that stops the run as ``"diverged"``;
+            ``inf`` removes it.
+        t_eval: output times [s], increasing, within [0, t_final]; the start, end, stop
+            and set-point instants are added. Default ``None``: ``n_out`` equally spaced.
+        n_out: number of equally spaced output times when ``t_eval`` is ``None``, an
+            integer in [2, 10**7] (default 1001).
+        record_dissipation: also integrate :math:`\\int_0^t |y_d|^2_{K_P}\\,ds` as an extra
+            state (:attr:`Trajectory.dissipation`, eq. (29) [dotu] in integrated form);
+            default False.
+    """
+
+    method: str = "DOP853"
+    rtol: float = 1e-9
+    atol: float = 1e-11
+    max_step: float = math.inf
+    max_steps: int | None = 1_000_000
+    det_threshold: float = 1e-3
+    max_state_norm: float = 1e4
+    t_eval: ArrayLike | None = None
+    n_out: int = 1001
+    record_dissipation: bool = False
+
+    def __post_init__(self) -> None:
+        _scalar_options(
+            self.method,
+            self.rtol,
+            self.atol,
+            self.det_threshold,
+            self.max_state_norm,
+            self.max_steps,
+        )
+        _max_step(self.max_step)
+        if self.t_eval is None:
+            _integer("n_out", self.n_out, 2, MAX_SAMPLES)
+        _flag("record_dissipation", self.record_dissipation)
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """How the controller closes the loop: continuous or sampled, what its sensors add, its
+    form and its initial state: ``simulate(ctrl, q0, feedback=Feedback(control_period=1e-3,
+    measurement_noise=1e-4), seed=0)``.
+
+    Each field is checked when the group is made as far as it can be without the robot
+    (types, ``form``, ``xi0`` against ``z1_0``/``z2_0``); sizes and the period against
+    ``t_final`` are checked by ``simulate``.
+
+    Attributes:
+        control_period: sampling period T [s] of a sampled-data controller (measure at
+            :math:`t_k = kT`, Tustin update, zero-order hold of :math:`\\tau_k`), in
+            (0, t_final], >= 1e-6 s and at most 10**8 ticks; ``None`` (default): the
+            continuous controller. ``engine="mujoco"`` needs one.
+        measurement_noise: std of the Gaussian noise on (q, qdot) that a sampled-data
+            controller sees, one sample per tick (seeded by ``simulate(..., seed=)``): a
+            number, a (2n,) array or a pair (std_q, std_qdot) [m], [rad], [m/s], [rad/s];
+            needs a ``control_period``. Default ``None``: none.
+        form: ``"integrator"`` (z1 integrated, the dynamic PID of eq. (11) [pidcon1]) or
+            ``"static"`` (z1 replaced by eq. (24) [z11]); ``None`` (default): the
+            controller's own (``ctrl.with_form``).
+        xi0: initial controller state (``state_size``,); default
+            ``ctrl.initial_state(q0, v0)``. Not together with ``z1_0``/``z2_0``.
+        z1_0: PID-PBC integrator initial condition (m,); default
+            ``ctrl.initial_integrator(q0)`` (eq. (26) [z10] with cancellation, its Prop. 4
+            counterpart without). Another value regulates to another equilibrium (or none).
+        z2_0: filter initial condition (m,) for ``derivative="filtered"``; default
+            ``ctrl.initial_filter_state(q0, v0)``.
+    """
+
+    control_period: float | None = None
+    measurement_noise: ArrayLike | None = None
+    form: str | None = None
+    xi0: ArrayLike | None = None
+    z1_0: ArrayLike | None = None
+    z2_0: ArrayLike | None = None
+
+    def __post_init__(self) -> None:
+        if self.control_period is not None:
+            number("control_period", self.control_period, "[s]")
+        _form(self.form)
+        _one_initial_state(self.xi0, self.z1_0, self.z2_0)
+
+
+@dataclass(frozen=True)
+class Physics:
+    """What the plant adds to the rigid-body model, and whether the URDF joint limits are
+    checked: ``simulate(ctrl, q0, physics=Physics(damping=False, disturbance=[0.1]))``
+    (see :mod:`pidpbc_pin.simulation.plant` for the equation; the plant itself is
+    ``simulate(..., plant=)``, its torque saturation ``torque_limits=``).
+
+    Attributes:
+        damping: apply the plant URDF's ``<dynamics damping>`` as :math:`-D\\dot q`
+            (default True; Pinocchio's ``aba`` ignores it otherwise).
+        disturbance: matched disturbance torque added to the applied tau: constant (m,) or
+            a callable ``t -> (m,)`` [N] or [N m]. Default ``None``: none.
+        joint_limits: q0 and every set point must lie within the URDF position limits
+            (``Robot.position_limits``): ``"refuse"`` (default) raises a
+            ConfigurationError naming the coordinate, ``"warn"`` warns
+            (``JointLimitWarning``) and simulates, ``"ignore"`` does not check. The motion
+            itself is not limited (Pinocchio has no joint stops).
+    """
+
+    damping: bool = True
+    disturbance: ArrayLike | Callable[[float], ArrayLike] | None = None
+    joint_limits: str = "refuse"
+
+    def __post_init__(self) -> None:
+        _flag("damping", self.damping)
+        _joint_limit_mode(self.joint_limits)
+
+
+#: The groups by the keyword of :func:`~pidpbc_pin.simulate` that takes each.
+GROUPS: dict[str, type[Solver] | type[Feedback] | type[Physics]] = {
+    "solver": Solver,
+    "feedback": Feedback,
+    "physics": Physics,
+}
+#: The deprecated keywords of :func:`~pidpbc_pin.simulate` (removed in the next release)
+#: -> the group keyword whose field of the same name replaces each.
+DEPRECATED: dict[str, str] = {
+    f.name: key for key, cls in GROUPS.items() for f in dataclasses.fields(cls)
+}
+#: simulate()'s keywords but ``ctrl``, ``q0`` and ``v0``, without the deprecated ones.
+KEYWORDS = ("t_final", "setpoints", "plant", "torque_limits", "engine", "seed", "progress", *GROUPS)
+
+
+def resolve(kw: Mapping[str, Any], stacklevel: int = 2, complete: bool = True) -> dict[str, Any]:
+    """``kw`` (keywords of :func:`~pidpbc_pin.simulate`) with the deprecated keywords moved
+    into their groups, with one ``DeprecationWarning`` naming the new spelling of each
+    (``stacklevel`` as for ``warnings.warn``, counted from the caller of ``resolve``), and
+    (``complete``) every missing group made from its defaults. ``complete=False`` leaves
+    the other keywords unchecked (``simulate_many`` passes its common keywords).
+
+    Raises:
+        TypeError: (``complete``) a keyword simulate() does not take, as Python's own call
+            would.
+        ConfigurationError: a group that is not of its class, or a deprecated keyword given
+            together with its group (``rtol=`` and ``solver=``).
+    """
+    out = dict(kw)
+    for key in out if complete else ():
+        if key not in DEPRECATED and key not in KEYWORDS:
+            raise TypeError(f"simulate() got an unexpected keyword argument {key!r}")
+    old = {key: out.pop(key) for key in list(out) if key in DEPRECATED}
+    moved: dict[str, dict[str, Any]] = {}
+    for group, cls in GROUPS.items():
+        value = out.get(group)
+        if value is not None and not isinstance(value, cls):
+            raise ConfigurationError(
+                f"{group} must be a pidpbc_pin.{cls.__name__} or None, got {shown(value)}"
+            )
+        fields = {key: val for key, val in old.items() if DEPRECATED[key] == group}
+        if fields and value is not None:
+            names = ", ".join(fields)
+            are = "is a field" if len(fields) == 1 else "are fields"
+            raise ConfigurationError(
+                f"simulate() got {', '.join(f'{k}=' for k in fields)} and {group}= together: "
+                f"{names} {are} of the {cls.__name__}; give "
+                f"{'it' if len(fields) == 1 else 'them'} inside the group: "
+                f"{group}={cls.__name__}(..., " + ", ".join(f"{k}=..." for k in fields) + ")"
+            )
+        if fields:
+            moved[group] = fields
+    if old:
+        news = ", ".join(
+            f"{group}=pidpbc_pin.{GROUPS[group].__name__}("
+            + ", ".join(f"{key}=..." for key in fields)
+            + ")"
+            for group, fields in moved.items()
+        )
+        warnings.warn(
+            f"simulate({', '.join(f'{key}=...' for key in old)}) is deprecated and will be "
+            f"removed in the next release: use simulate(..., {news})",
+            DeprecationWarning,
+            stacklevel=stacklevel + 1,
+        )
+    for group, cls in GROUPS.items():
+        if group in moved or (complete and out.get(group) is None):
+            out[group] = cls(**moved.get(group, {}))
+    return out
+
+
+def given(kw: Mapping[str, Any], name: str) -> bool:
+    """Whether the simulate() keywords ``kw`` set the group field ``name`` (a deprecated
+    keyword's name) away from its default, in either spelling."""
+    if name in kw:
+        return True
+    group = kw.get(DEPRECATED[name])
+    if not isinstance(group, GROUPS[DEPRECATED[name]]):  # None, or refused by resolve()
+        return False
+    value = getattr(group, name)
+    default = next(f.default for f in dataclasses.fields(group) if f.name == name)
+    return not (value is default or (type(value) in (int, float, bool) and value == default))
+
+
+def set_field(kw: Mapping[str, Any], name: str, value: object) -> dict[str, Any]:
+    """The simulate() keywords ``kw`` with the group field ``name`` set to ``value``, in the
+    spelling ``kw`` uses: the deprecated keyword where ``kw`` already gives one of that
+    group's (it then warns once, in simulate, with the caller's own), else inside the group
+    (a copy of the one given, or the defaults)."""
+    out = dict(kw)
+    key = DEPRECATED[name]
+    if any(DEPRECATED.get(k) == key for k in out):
+        out[name] = value
+        return out
+    group = out.get(key)
+    if group is None:
+        group = GROUPS[key]()
+    if isinstance(group, GROUPS[key]):  # else resolve() refuses it, naming the group
+        out[key] = dataclasses.replace(group, **{name: value})
+    return out
+
+
+def plant_options(
+    nominal: Robot, kw: Mapping[str, Any], physics: Physics, feedback: Feedback, period: float
+) -> dict[str, Any]:
     """Validated plant keywords of :func:`~pidpbc_pin.simulate` (see :class:`Plant`)."""
     plant = kw["plant"]
     if plant is None:
@@ -627,14 +916,11 @@ def plant_options(nominal: Robot, kw: dict[str, Any], period: float) -> dict[str
         _check_same_joints(nominal, plant)
     # None stays None (fresh noise, as default_rng(None)); a Generator is drawn from once
     seed = None if kw["seed"] is None else validation.seed(kw["seed"])
-    damping = kw["damping"]
-    if not isinstance(damping, (bool, np.bool_)):
-        raise ConfigurationError(f"damping must be True or False, got {damping!r}")
     return {
         "plant": plant,
-        "damping": bool(damping),
-        "disturbance": _disturbance(kw["disturbance"], nominal.m),
-        "noise_std": _noise(kw["measurement_noise"], nominal.n, period),
+        "damping": bool(physics.damping),
+        "disturbance": _disturbance(physics.disturbance, nominal.m),
+        "noise_std": _noise(feedback.measurement_noise, nominal.n, period),
         "seed": seed,
         "torque_limits": _torque_limits(kw["torque_limits"], plant),
     }
@@ -646,23 +932,28 @@ def make_options(
     v0: object,
     t_final: object,
     setpoints: object,
-    kw: dict[str, Any],
+    kw: Mapping[str, Any],
 ) -> Options:
-    """Validate the arguments of :func:`~pidpbc_pin.simulate` (``kw``: its keywords)."""
+    """Validate the arguments of :func:`~pidpbc_pin.simulate` (``kw``: its keywords, the
+    groups or their deprecated fields, see :func:`resolve`)."""
+    kw = resolve(kw, stacklevel=3)
+    solver: Solver = kw["solver"]
+    feedback: Feedback = kw["feedback"]
+    physics: Physics = kw["physics"]
     check_controller(ctrl)
-    ctrl = _with_form(ctrl, kw["form"])
+    ctrl = _with_form(ctrl, feedback.form)
     robot = ctrl.robot
     names = tuple(robot.coordinate_names)
     q0 = vector(q0, robot.n, "q0", names)
     v0 = np.zeros(robot.n) if v0 is None else vector(v0, robot.n, "v0", names)
-    tf, period, step = _time_options(t_final, kw["control_period"], kw["max_step"])
+    tf, period, step = _time_options(t_final, feedback.control_period, solver.max_step)
     scalars = _scalar_options(
-        kw["method"],
-        kw["rtol"],
-        kw["atol"],
-        kw["det_threshold"],
-        kw["max_state_norm"],
-        kw["max_steps"],
+        solver.method,
+        solver.rtol,
+        solver.atol,
+        solver.det_threshold,
+        solver.max_state_norm,
+        solver.max_steps,
     )
     progress = kw["progress"]
     if progress is not None and not callable(progress):
@@ -677,11 +968,11 @@ def make_options(
     schedule = _schedule(ctrl, setpoints, tf)
     if engine == "pinocchio":  # MuJoCo's steps are not counted against max_steps
         _check_fixed_steps(tf, period, step, scalars["max_steps"])
-    _check_joint_limits(robot, q0, ctrl.q_star, schedule, kw.get("joint_limits", "refuse"))
-    grid = _grid(kw["t_eval"], kw["n_out"], tf)
-    xi0 = _initial_state(ctrl, q0, v0, kw["xi0"], kw["z1_0"], kw["z2_0"])
+    _check_joint_limits(robot, q0, ctrl.q_star, schedule, physics.joint_limits)
+    grid = _grid(solver.t_eval, solver.n_out, tf)
+    xi0 = _initial_state(ctrl, q0, v0, feedback.xi0, feedback.z1_0, feedback.z2_0)
     controllers = _controllers(ctrl, schedule)
-    plant = plant_options(robot, kw, period)
+    plant = plant_options(robot, kw, physics, feedback, period)
     return Options(
         ctrl=ctrl,
         controllers=controllers,
@@ -694,7 +985,7 @@ def make_options(
         period=period,
         max_step=step,
         progress=progress,
-        record_dissipation=_flag("record_dissipation", kw["record_dissipation"]),
+        record_dissipation=bool(solver.record_dissipation),
         engine=engine,
         **scalars,
         **plant,
