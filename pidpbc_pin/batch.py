@@ -55,7 +55,14 @@ from .errors import BatchError, BatchInterrupted, ConfigurationError, PidPbcErro
 from .reports import Result, Table
 from .robot import Robot
 from .simulation import STATUSES, Trajectory, simulate
-from .simulation.options import DEPRECATED, GROUPS, make_options, resolve, set_field
+from .simulation.options import (
+    DEPRECATED,
+    GROUPS,
+    make_options,
+    resolve,
+    set_field,
+    warn_deprecated,
+)
 from .simulation.options import given as field_given
 
 if TYPE_CHECKING:
@@ -971,7 +978,10 @@ def _extras(
                 raise ConfigurationError(
                     f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
                 )
-            extras[i].update(resolve(val, stacklevel=4, complete=False))  # old keywords warn
+            old = [key for key in val if key in DEPRECATED]
+            if old:  # they go into the run's groups (_keywords), checked in its own run
+                warn_deprecated(old, stacklevel=4)
+            extras[i].update(val)
     return extras
 
 
@@ -1030,8 +1040,9 @@ def _simulate_defaults() -> Keywords:
 def _keywords(common: Keywords, extra: Keywords) -> Keywords:
     """One run's simulate() keywords: the common ones, then the run's own. A group given
     per run (``options[i]``) refines the common one field by field (its fields away from
-    their defaults replace the common ones); a per-run disturbance (``disturbances=``) is
-    set in the run's ``Physics``."""
+    their defaults replace the common ones); a per-run disturbance (``disturbances=``), or a
+    deprecated keyword in ``options[i]``, is set in the run's group (a bad value fails
+    that run only)."""
     kw = dict(common)
     for key, value in extra.items():
         group = kw.get(key)

@@ -32,7 +32,7 @@ def test_a_map_point_is_the_direct_run(paper):
     # point k is (values0[k // 2], values1[k % 2]), the other coordinates at q*
     k = 3
     assert np.array_equal(bm.q0[k], [0.1, 0.5])
-    traj = pp.simulate(paper, [0.1, 0.5], t_final=T_MAP, n_out=51)
+    traj = pp.simulate(paper, [0.1, 0.5], t_final=T_MAP, solver=pp.Solver(n_out=51))
     assert bm.status[k] == traj.status
     assert bm.error[k] == np.abs(traj.final_error()).max()  # bit for bit
     expected = "converged" if traj.success and bm.error[k] <= TOL else "unsettled"

@@ -23,7 +23,7 @@ from pidpbc_pin import batch as batch_module
 from pidpbc_pin.errors import ConfigurationError
 
 #: short runs: the point is equality and bookkeeping, not the motion
-SHORT = {"t_final": 1.5, "n_out": 7}
+SHORT = {"t_final": 1.5, "solver": pp.Solver(n_out=7)}
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,9 @@ def test_robot_with_springs_and_generated_urdf_pickles_exactly(rng):
 
 
 def test_controller_pickles_exactly(ctrl, rng):
-    pp.simulate(ctrl, [0.2, -0.6], t_final=0.1, n_out=2)  # fills the simulation caches
+    pp.simulate(
+        ctrl, [0.2, -0.6], t_final=0.1, solver=pp.Solver(n_out=2)
+    )  # fills the simulation caches
     clone = pickle.loads(pickle.dumps(ctrl))
     assert not clone.q_star.flags.writeable and not clone.KP.flags.writeable
     for _ in range(5):
@@ -251,7 +253,7 @@ class SharedBufferPD(CartPD):
 def test_dask_threads_in_one_worker_do_not_share_a_controller(robot, q0s):
     distributed = pytest.importorskip("dask.distributed", reason="pip install 'pidpbc_pin[dask]'")
     pd = SharedBufferPD(robot)
-    kw = {"t_final": 0.3, "n_out": 3}
+    kw = {"t_final": 0.3, "solver": pp.Solver(n_out=3)}
     serial = pp.simulate_many(pd, q0s[[0, 3, 4, 0, 3, 4]], n_jobs=1, **kw)
     with (
         distributed.LocalCluster(
@@ -332,13 +334,13 @@ def test_without_keep_trajectories_no_trajectory_is_kept_or_sent(ctrl, q0s):
     # what a worker sends back: summary rows, a few hundred bytes each, no Trajectory
     jobs = [(i, q0s[i], np.zeros(2), {}) for i in range(len(q0s))]
     rows = batch_module._run_chunk(
-        ctrl, {"t_final": 1.5, "n_out": 1001}, jobs, False, {"band": 0.02}
+        ctrl, {"t_final": 1.5, "solver": pp.Solver(n_out=1001)}, jobs, False, {"band": 0.02}
     )
     sent = pickle.dumps(rows)
     assert rows.trajectories is None and b"Trajectory" not in sent
     assert len(rows.run) == len(q0s) and len(sent) < 600 * len(q0s)
     kept = batch_module._run_chunk(
-        ctrl, {"t_final": 1.5, "n_out": 1001}, jobs[:1], True, {"band": 0.02}
+        ctrl, {"t_final": 1.5, "solver": pp.Solver(n_out=1001)}, jobs[:1], True, {"band": 0.02}
     )
     assert isinstance(kept.trajectories[0], pp.Trajectory)
     assert len(pickle.dumps(kept)) > 50 * len(sent) / len(q0s)
@@ -352,7 +354,7 @@ def test_per_run_options_and_broadcast_initial_state(ctrl):
         q0,
         v0s=[0.0, 0.1],
         n_jobs=1,
-        n_out=5,
+        solver=pp.Solver(n_out=5),
         options=[
             {"t_final": 1.0},
             {"t_final": 2.0, "setpoints": [(1.0, [-0.3])]},
@@ -362,7 +364,9 @@ def test_per_run_options_and_broadcast_initial_state(ctrl):
     assert len(runs) == 3 and np.array_equal(runs.q0, np.tile(q0, (3, 1)))
     assert np.array_equal(runs.v0, np.tile([0.0, 0.1], (3, 1)))
     assert runs.t_end[0] == 1.0 and runs.t_end[1] == 2.0
-    direct = pp.simulate(ctrl, q0, v0=[0.0, 0.1], t_final=2.0, n_out=5, setpoints=[(1.0, [-0.3])])
+    direct = pp.simulate(
+        ctrl, q0, v0=[0.0, 0.1], t_final=2.0, solver=pp.Solver(n_out=5), setpoints=[(1.0, [-0.3])]
+    )
     assert np.array_equal(runs.final_error[1], direct.final_error())
     # a bad option fails its own run only
     assert runs.status[2] == "error" and "ConfigurationError: rtol" in runs.message[2]
@@ -389,7 +393,11 @@ def heavy():
 def test_per_run_plants_disturbances_and_seeds_equal_direct_runs(ctrl, robot, heavy):
     """Each run's variation reaches its own simulate call, also in worker processes."""
     q0 = np.array([0.2, -0.6])
-    common = {"t_final": 1.0, "n_out": 5, "control_period": 0.01, "measurement_noise": (1e-3, 1e-2)}
+    common = {
+        "t_final": 1.0,
+        "solver": pp.Solver(n_out=5),
+        "feedback": pp.Feedback(control_period=0.01, measurement_noise=(1e-3, 1e-2)),
+    }
     plants = [robot, heavy, heavy, robot]
     disturbances = [None, None, [0.2], [-0.1]]
     runs = pp.simulate_many(
@@ -406,7 +414,12 @@ def test_per_run_plants_disturbances_and_seeds_equal_direct_runs(ctrl, robot, he
     seeds = batch_module._spawn_seeds(11, 4)
     for i in range(4):
         direct = pp.simulate(
-            ctrl, q0, plant=plants[i], disturbance=disturbances[i], seed=seeds[i], **common
+            ctrl,
+            q0,
+            plant=plants[i],
+            physics=pp.Physics(disturbance=disturbances[i]),
+            seed=seeds[i],
+            **common,
         )
         assert _same_trajectory(runs.trajectories[i], direct), i
         assert runs.trajectories[i].plant_name == plants[i].name
@@ -422,10 +435,10 @@ def test_common_and_per_run_keywords_combine_before_validation(ctrl):
         [0.2, -0.6],
         n_jobs=1,
         t_final=0.5,
-        n_out=3,
+        solver=pp.Solver(n_out=3),
+        feedback=pp.Feedback(measurement_noise=1e-3),
         seed=1,
-        measurement_noise=1e-3,
-        options=[{"control_period": 0.01}, {}],
+        options=[{"feedback": pp.Feedback(control_period=0.01)}, {}],
     )
     assert runs.status[0] == "success"
     assert runs.status[1] == "error" and "ConfigurationError" in runs.message[1]
@@ -475,7 +488,7 @@ def test_batch_argument_errors_raise_before_any_run(ctrl, args, kwargs, match):
     ("kwargs", "match"),
     [
         ({"t_final": -1.0}, "t_final"),
-        ({"t_final": 1.0, "measurement_noise": 1e-3}, "noise"),
+        ({"t_final": 1.0, "feedback": pp.Feedback(measurement_noise=1e-3)}, "noise"),
         ({"t_final": 1.0, "setpoints": [(0.5, [0.3, -0.3])]}, "cannot be assigned"),
         ({"t_final": 1.0, "plant": pp.load_model("cart_pole")}, "joint"),
     ],
@@ -514,7 +527,9 @@ def test_progress_bar(ctrl, q0s, capsys):
 
 
 def test_default_chunking_gives_each_worker_about_four_tasks(ctrl):
-    runs = pp.simulate_many(ctrl, np.tile([0.2, -0.6], (9, 1)), n_jobs=1, t_final=0.2, n_out=2)
+    runs = pp.simulate_many(
+        ctrl, np.tile([0.2, -0.6], (9, 1)), n_jobs=1, t_final=0.2, solver=pp.Solver(n_out=2)
+    )
     assert runs.chunk_size == 3  # ceil(9 / (4 x 1 worker))
     size = batch_module._chunk_size
     assert size(None, 400, 2) == 50 and size(None, 10_000, 2) == 64 and size(None, 3, 2) == 1
@@ -530,7 +545,11 @@ def test_a_common_plant_that_is_the_model_gives_the_runs_of_this_process(ctrl, r
     """``plant=ctrl.robot`` as a common keyword: worker runs equal the direct runs (the
     plant is the worker's controller's own robot, not a copy sent beside it)."""
     q0s = np.array([[0.2, -0.6], [0.1, 0.3]])
-    common = {"t_final": 0.3, "n_out": 4, "control_period": 0.01}
+    common = {
+        "t_final": 0.3,
+        "solver": pp.Solver(n_out=4),
+        "feedback": pp.Feedback(control_period=0.01),
+    }
     runs = pp.simulate_many(
         ctrl, q0s, plant=robot, n_jobs=2, chunk_size=1, keep_trajectories=True, **common
     )

@@ -23,7 +23,7 @@ import pytest
 import pidpbc_pin as pp
 from pidpbc_pin.errors import BatchError, BatchInterrupted, ConfigurationError, SimulationError
 
-SHORT = {"t_final": 1.5, "n_out": 7}
+SHORT = {"t_final": 1.5, "solver": pp.Solver(n_out=7)}
 ROOT = Path(__file__).resolve().parents[1]
 TESTS = Path(__file__).resolve().parent
 

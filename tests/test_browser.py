@@ -62,7 +62,9 @@ T_A, T_B = 0.0, 0.6
 def traj(robot):
     gains = pp.Gains(ke=5.0, ka=50.0, ku=-450.0, KP=1.0, KI=2.0, KD=0.1)
     ctrl = pp.PIDPBC(robot, gains, np.zeros(2), cancel_potential=False)
-    return pp.simulate(ctrl, np.array([np.deg2rad(20.0), -0.6]), t_final=2.0, n_out=201)
+    return pp.simulate(
+        ctrl, np.array([np.deg2rad(20.0), -0.6]), t_final=2.0, solver=pp.Solver(n_out=201)
+    )
 
 
 @pytest.fixture(scope="module")

@@ -356,7 +356,7 @@ def test_simulate_options_reach_the_controller(capsys, tmp_path, options, kwargs
     cli_run = _npz(tmp_path, "overhead_crane")
     ctrl = pp.PIDPBC(pp.load_model("overhead_crane"), pp.Gains(**gains), q_star, **kwargs)
     period = float(options[1]) if options[:1] == ("--control-period",) else None
-    api_run = pp.simulate(ctrl, q0, t_final=1.0, control_period=period)
+    api_run = pp.simulate(ctrl, q0, t_final=1.0, feedback=pp.Feedback(control_period=period))
     # one second is too short for the crane to converge: the exit status says so
     assert not api_run.converged
     assert code == cli.EXIT_NOT_CONVERGED, err

@@ -52,7 +52,7 @@ def test_nominal_columns_are_the_direct_run(table, controllers, scenarios):
         row = table[label]
         # each controller runs over its own horizon (compare.horizon), never below t_final
         assert row.t_final >= scenarios.t_final, label
-        traj = pp.simulate(ctrl, Q0, t_final=row.t_final, n_out=1001)
+        traj = pp.simulate(ctrl, Q0, t_final=row.t_final, solver=pp.Solver(n_out=1001))
         assert row.final_error == np.abs(traj.final_error()).max(), label
         assert row.settling_time == traj.settling_time(), label
         assert np.array_equal(row.peak_torque, np.abs(traj.tau).max(axis=0)), label
@@ -80,7 +80,9 @@ def test_robustness_runs_are_direct_runs_on_the_same_plants(table, controllers, 
         row = table[label]
         assert row.robust_runs == 4 and set(row.robust_by_kind) == {"model", "noise", "saturation"}
         for k, (_, plant) in enumerate(plants):
-            traj = pp.simulate(ctrl, Q0, t_final=row.t_final, plant=plant, n_out=101)
+            traj = pp.simulate(
+                ctrl, Q0, t_final=row.t_final, plant=plant, solver=pp.Solver(n_out=101)
+            )
             ok = traj.is_converged(q_tol=0.05, v_tol=0.5)
             assert table.robust_outcomes[label][k] == ok, (label, k)
         assert row.robust_by_kind["model"] == np.mean(table.robust_outcomes[label][:2])

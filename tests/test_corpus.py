@@ -63,7 +63,7 @@ def world():
     robot = pp.SEC_6_2.robot()
     gains = pp.SEC_6_2.gains
     ctrl = pp.SEC_6_2.controller(robot)
-    traj = pp.simulate(ctrl, [0.1, 0.0], t_final=0.1, n_out=11)
+    traj = pp.simulate(ctrl, [0.1, 0.0], t_final=0.1, solver=pp.Solver(n_out=11))
     basin = pp.basin_map(ctrl, {"pendulum": [0.0, 0.1], "cart": [0.0, 0.1]}, 0.1, n_jobs=1)
     region = pp.region_of_attraction(ctrl, samples=16, seed=0)
     scenarios = pp.Scenarios(

@@ -112,9 +112,9 @@ def test_replay_matches_the_engines_sampled_data_mode(case):
         ctrl,
         spec["q0"],
         t_final=t_final,
-        control_period=T,
+        solver=pp.Solver(t_eval=np.linspace(0.0, t_final, 121)),
+        feedback=pp.Feedback(control_period=T),
         setpoints=[(t, q) for t, q in spec["setpoints"]],
-        t_eval=np.linspace(0.0, t_final, 121),
     )
     assert traj.success, traj.message
     stepper = ctrl.discrete(T)
@@ -456,7 +456,13 @@ def _saturating_case(name: str) -> tuple[pp.PIDPBC, np.ndarray, np.ndarray, floa
         spec = CASES[name]
         robot = pp.load_model(spec["model"])
         ctrl, q0 = pp.PIDPBC(robot, spec["gains"], np.zeros(robot.n), **spec["kw"]), spec["q0"]
-    traj = pp.simulate(ctrl, q0, t_final=1.0, control_period=T, t_eval=np.linspace(0, 1, 101))
+    traj = pp.simulate(
+        ctrl,
+        q0,
+        t_final=1.0,
+        solver=pp.Solver(t_eval=np.linspace(0, 1, 101)),
+        feedback=pp.Feedback(control_period=T),
+    )
     free = ctrl.discrete(T)
     free.reset(traj.q[0], traj.v[0])
     peak = max(float(np.max(np.abs(free.step(q, v)))) for q, v in zip(traj.q, traj.v, strict=True))

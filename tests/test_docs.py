@@ -33,7 +33,7 @@ def objects():
     """One instance of each class the glossary names, from the Sec. 6.2 scenario."""
     robot = pp.SEC_6_2.robot()
     ctrl = pp.SEC_6_2.controller(robot)
-    traj = pp.SEC_6_2.simulate(ctrl, n_out=11)
+    traj = pp.SEC_6_2.simulate(ctrl, solver=pp.Solver(n_out=11))
     return {
         "Robot": robot,
         "PIDPBC": ctrl,

@@ -401,11 +401,15 @@ def _closed_loops(robot):
     with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
         runaway = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
     return {
-        "sec_6_2_setpoint_jump": (paper, Q0, {"setpoints": [(5.0, [-0.3])], "n_out": 1001}),
+        "sec_6_2_setpoint_jump": (
+            paper,
+            Q0,
+            {"setpoints": [(5.0, [-0.3])], "solver": pp.Solver(n_out=1001)},
+        ),
         "crane": (pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), np.array([0.3, -0.2, -0.5, 0.4]), {}),
         "lqr": (pp.LQR(robot, np.zeros(2)), np.array([0.2, -0.1]), {"t_final": 3.0}),
         "singular_gain_stop": (singular, Q0, {"t_final": 5.0}),
-        "diverged_stop": (runaway, Q0, {"t_final": 20.0, "max_state_norm": 1e3}),
+        "diverged_stop": (runaway, Q0, {"t_final": 20.0, "solver": pp.Solver(max_state_norm=1e3)}),
     }
 
 
@@ -420,7 +424,7 @@ def test_engine_runs_agree_with_scipys_dop853(case, incline, monkeypatch):
     samples to TOL_VS_SCIPY rtol of the state's scale, the stop times to 1e-6 s, and the
     evaluations within a few per cent."""
     ctrl, q0, kw = _closed_loops(incline)[case]
-    kw = {"t_final": 10.0, "n_out": 201, "rtol": 1e-9, "atol": 1e-11, **kw}
+    kw = {"t_final": 10.0, "solver": pp.Solver(n_out=201, rtol=1e-9, atol=1e-11), **kw}
     ours = pp.simulate(ctrl, q0, **kw)
     monkeypatch.setattr(continuous, "solver_class", lambda method: si.DOP853)
     ref = pp.simulate(ctrl, q0, **kw)

@@ -93,7 +93,7 @@ def test_user_pd_controller_regulates_the_two_mass_spring():
     q_star = np.array([0.0, 0.1])
     pd = PD(robot, q_star, kp=4.0, kd=4.0, ki=0.5)
     assert isinstance(pd, Controller)
-    tr = pp.simulate(pd, np.array([0.1, -0.2]), t_final=40.0, n_out=401)
+    tr = pp.simulate(pd, np.array([0.1, -0.2]), t_final=40.0, solver=pp.Solver(n_out=401))
     assert tr.success, tr.message
     assert np.abs(tr.final_error()).max() <= 2e-4, tr.final_error()
     assert np.abs(tr.q[0] - q_star).max() >= 0.1  # it did have something to regulate
@@ -115,10 +115,16 @@ def test_user_controller_in_sampled_data_holds_the_previous_rate():
     robot = pp.load_model("two_mass_spring")
     pd = PD(robot, np.array([0.0, 0.1]), ki=2.0)
     t_eval = np.linspace(0.0, 5.0, 51)
-    ref = pp.simulate(pd, np.array([0.1, -0.2]), t_final=5.0, t_eval=t_eval)
+    ref = pp.simulate(pd, np.array([0.1, -0.2]), t_final=5.0, solver=pp.Solver(t_eval=t_eval))
     T = 1e-3
     pd.seen.clear()
-    tr = pp.simulate(pd, np.array([0.1, -0.2]), t_final=5.0, t_eval=t_eval, control_period=T)
+    tr = pp.simulate(
+        pd,
+        np.array([0.1, -0.2]),
+        t_final=5.0,
+        solver=pp.Solver(t_eval=t_eval),
+        feedback=pp.Feedback(control_period=T),
+    )
     assert tr.success and tr.control_period == T
     seen = np.array(pd.seen)
     assert len(seen) == 5001  # one measurement per tick (and one at the initial check)
@@ -131,7 +137,9 @@ def test_plots_cope_with_a_controller_without_diagnostics():
     from pidpbc_pin.viz import plot_trajectory
 
     robot = pp.load_model("two_mass_spring")
-    tr = pp.simulate(PD(robot, np.zeros(2)), np.array([0.1, -0.2]), t_final=2.0, n_out=21)
+    tr = pp.simulate(
+        PD(robot, np.zeros(2)), np.array([0.1, -0.2]), t_final=2.0, solver=pp.Solver(n_out=21)
+    )
     fig = plot_trajectory(tr)
     gids = {line.get_gid() for ax in fig.get_axes() for line in ax.get_lines()}
     assert "tau[0]" in gids and "K" not in gids and "u[0]" not in gids
@@ -228,9 +236,13 @@ def test_plant_with_other_joints_is_refused(ctrl, robot):
 
 
 def test_the_same_plant_gives_the_same_run(ctrl, robot):
-    a = pp.simulate(ctrl, Q0, t_final=2.0, n_out=21)
+    a = pp.simulate(ctrl, Q0, t_final=2.0, solver=pp.Solver(n_out=21))
     b = pp.simulate(
-        ctrl, Q0, t_final=2.0, n_out=21, plant=pp.Robot.from_urdf(robot.urdf_xml, actuated=["cart"])
+        ctrl,
+        Q0,
+        t_final=2.0,
+        solver=pp.Solver(n_out=21),
+        plant=pp.Robot.from_urdf(robot.urdf_xml, actuated=["cart"]),
     )
     np.testing.assert_array_equal(a.q, b.q)
     assert b.plant_name == "cart_pendulum_incline"
@@ -255,12 +267,10 @@ def test_urdf_damping_is_applied_and_balances_the_energy(robot):
         zero,
         q0,
         t_final=3.0,
-        n_out=61,
+        solver=pp.Solver(
+            n_out=61, record_dissipation=True, det_threshold=0.0, rtol=1e-10, atol=1e-12
+        ),
         plant=plant,
-        record_dissipation=True,
-        det_threshold=0.0,
-        rtol=1e-10,
-        atol=1e-12,
     )
     assert tr.success, tr.message
     E = _energy(plant, tr.q, tr.v)
@@ -269,7 +279,12 @@ def test_urdf_damping_is_applied_and_balances_the_energy(robot):
     assert tr.dissipation[-1] > 1e-3  # the damping did take energy out
     # switched off, the energy is conserved instead
     off = pp.simulate(
-        zero, q0, t_final=3.0, n_out=61, plant=plant, damping=False, rtol=1e-10, atol=1e-12
+        zero,
+        q0,
+        t_final=3.0,
+        solver=pp.Solver(n_out=61, rtol=1e-10, atol=1e-12),
+        physics=pp.Physics(damping=False),
+        plant=plant,
     )
     E_off = _energy(plant, off.q, off.v)
     assert np.abs(E_off - E_off[0]).max() <= TOL_ENERGY * np.ptp(E)
@@ -288,7 +303,9 @@ def test_constant_disturbance_shifts_the_equilibrium_as_eq_z11_predicts(ctrl):
     (eq. z11): the PID-PBC's integrator is a function of q, so it does not remove the offset;
     the cart settles at q_a* + K(q*) d / (k_a K_I)."""
     d = 0.5
-    tr = pp.simulate(ctrl, Q0, t_final=30.0, n_out=301, disturbance=[d])
+    tr = pp.simulate(
+        ctrl, Q0, t_final=30.0, solver=pp.Solver(n_out=301), physics=pp.Physics(disturbance=[d])
+    )
     assert tr.success, tr.message
     K = ctrl.nonlinear_gain(np.zeros(2))[0, 0]
     offset = K * d / (PAPER_GAINS.ka * 2.0)
@@ -297,7 +314,13 @@ def test_constant_disturbance_shifts_the_equilibrium_as_eq_z11_predicts(ctrl):
     np.testing.assert_allclose(tr.u[-1], [-d], rtol=0, atol=1e-6)
     np.testing.assert_array_equal(tr.disturbance, np.full((301, 1), d))
     # a time-varying disturbance is recorded as given
-    tv = pp.simulate(ctrl, Q0, t_final=2.0, n_out=21, disturbance=lambda t: [0.2 * math.sin(t)])
+    tv = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=2.0,
+        solver=pp.Solver(n_out=21),
+        physics=pp.Physics(disturbance=lambda t: [0.2 * math.sin(t)]),
+    )
     np.testing.assert_allclose(tv.disturbance[:, 0], 0.2 * np.sin(tv.t), rtol=0, atol=1e-15)
 
 
@@ -309,7 +332,7 @@ def test_heavier_plant_with_the_sec62_gains(ctrl):
     heavy = pp.Robot.from_urdf(
         _incline_xml(pendulum_mass=1.2 * p.pendulum_mass, cart_mass=1.2 * p.cart_mass)
     )
-    tr = pp.simulate(ctrl, Q0, t_final=30.0, n_out=301, plant=heavy)
+    tr = pp.simulate(ctrl, Q0, t_final=30.0, solver=pp.Solver(n_out=301), plant=heavy)
     assert tr.success, tr.message
     # plant equilibrium tau = grad V_a^plant = 1.2 grad V_a^model: u = -d with
     d = 0.2 * (p.cart_mass + p.pendulum_mass) * p.gravity * math.sin(p.incline)
@@ -324,7 +347,7 @@ def test_heavier_plant_with_the_sec62_gains(ctrl):
 
 def test_torque_saturation_is_applied_and_counted(ctrl):
     lim = 5.0  # at 3 N the pendulum swings into det K = 0 (the run stops as singular_gain)
-    tr = pp.simulate(ctrl, Q0, t_final=5.0, n_out=501, torque_limits=[lim])
+    tr = pp.simulate(ctrl, Q0, t_final=5.0, solver=pp.Solver(n_out=501), torque_limits=[lim])
     assert tr.success, tr.message
     rep = tr.torque_saturation
     assert rep is not None and rep.unit == "samples"
@@ -333,13 +356,20 @@ def test_torque_saturation_is_applied_and_counted(ctrl):
     assert rep.count == int(at_limit.sum()) > 0
     assert rep.count == int((np.abs(tr.tau_command[:, 0]) > lim).sum())
     assert rep.peak_ratio[0] == pytest.approx(np.abs(tr.tau_command[:, 0]).max() / lim, rel=1e-14)
-    free = pp.simulate(ctrl, Q0, t_final=5.0, n_out=501)
+    free = pp.simulate(ctrl, Q0, t_final=5.0, solver=pp.Solver(n_out=501))
     assert np.abs(tr.q - free.q).max() > 1e-3  # it did change the motion
     # sampled data counts ticks
-    sd = pp.simulate(ctrl, Q0, t_final=2.0, n_out=21, torque_limits=[lim], control_period=0.01)
+    sd = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=2.0,
+        solver=pp.Solver(n_out=21),
+        feedback=pp.Feedback(control_period=0.01),
+        torque_limits=[lim],
+    )
     assert sd.torque_saturation.unit == "ticks" and sd.torque_saturation.count > 0
     # the URDF's 1000 N is never reached
-    urdf = pp.simulate(ctrl, Q0, t_final=2.0, n_out=21, torque_limits="urdf")
+    urdf = pp.simulate(ctrl, Q0, t_final=2.0, solver=pp.Solver(n_out=21), torque_limits="urdf")
     assert urdf.torque_saturation.count == 0
     assert urdf.torque_saturation.peak_ratio[0] == pytest.approx(
         np.abs(urdf.tau).max() / 1000.0, rel=1e-12
@@ -365,7 +395,7 @@ def test_velocity_limits_are_reported(ctrl, robot):
     back = pickle.loads(pickle.dumps(plant))
     assert "_urdf_limits" not in back.__dict__
     np.testing.assert_array_equal(back.velocity_limits, [100.0, 0.5])
-    tr = pp.simulate(ctrl, Q0, t_final=3.0, n_out=301, plant=plant)
+    tr = pp.simulate(ctrl, Q0, t_final=3.0, solver=pp.Solver(n_out=301), plant=plant)
     rep = tr.velocity_limit
     ratio = np.abs(tr.v) / [100.0, 0.5]
     assert rep.count == int(np.any(ratio > 1, axis=1).sum()) > 0
@@ -382,9 +412,8 @@ def test_measurement_noise_is_seen_by_the_controller_only():
         pd,
         q0,
         t_final=2.0,
-        t_eval=np.arange(0.0, 2.0 + 1e-9, 1e-3),
-        control_period=1e-3,
-        measurement_noise=std,
+        solver=pp.Solver(t_eval=np.arange(0.0, 2.0 + 1e-9, 1e-3)),
+        feedback=pp.Feedback(control_period=1e-3, measurement_noise=std),
         seed=7,
     )
     seen = np.array(pd.seen[1:])  # skip the engine's initial check of the law
@@ -394,25 +423,35 @@ def test_measurement_noise_is_seen_by_the_controller_only():
     assert np.abs(noise.mean(axis=0)).max() <= 4 * 0.05 / math.sqrt(len(seen))
     pd.seen.clear()
     again = pp.simulate(
-        pd, q0, t_final=2.0, t_eval=tr.t, control_period=1e-3, measurement_noise=std, seed=7
+        pd,
+        q0,
+        t_final=2.0,
+        solver=pp.Solver(t_eval=tr.t),
+        feedback=pp.Feedback(control_period=1e-3, measurement_noise=std),
+        seed=7,
     )
     np.testing.assert_array_equal(again.q, tr.q)
     other = pp.simulate(
-        pd, q0, t_final=2.0, t_eval=tr.t, control_period=1e-3, measurement_noise=std, seed=8
+        pd,
+        q0,
+        t_final=2.0,
+        solver=pp.Solver(t_eval=tr.t),
+        feedback=pp.Feedback(control_period=1e-3, measurement_noise=std),
+        seed=8,
     )
     assert np.abs(other.q - tr.q).max() > 0
 
 
 def test_controller_still_pickles_after_a_run(ctrl):
-    pp.simulate(ctrl, Q0, t_final=0.5, n_out=3)
+    pp.simulate(ctrl, Q0, t_final=0.5, solver=pp.Solver(n_out=3))
     back = pickle.loads(pickle.dumps(ctrl))
-    a = pp.simulate(ctrl, Q0, t_final=0.5, n_out=3)
-    b = pp.simulate(back, Q0, t_final=0.5, n_out=3)
+    a = pp.simulate(ctrl, Q0, t_final=0.5, solver=pp.Solver(n_out=3))
+    b = pp.simulate(back, Q0, t_final=0.5, solver=pp.Solver(n_out=3))
     np.testing.assert_array_equal(a.q, b.q)
 
 
 def test_trajectory_pickles_with_its_diagnostics(ctrl):
-    tr = pp.simulate(ctrl, Q0, t_final=1.0, n_out=11)
+    tr = pp.simulate(ctrl, Q0, t_final=1.0, solver=pp.Solver(n_out=11))
     assert tr.diagnostics_pending
     tau = tr.tau  # tau alone first (a batch's peak torque): diagnostics still deferred
     assert tr.diagnostics_pending and "H_d" not in tr.__dict__
@@ -441,10 +480,10 @@ def _case(name, robot):
         return pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), np.array([0.3, -0.2, -0.5, 0.4]), {}
     c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2), cancel_potential=(name != "no cancel"))
     kw = {
-        "static": {"form": "static"},
-        "sampled": {"control_period": 2e-3},
+        "static": {"feedback": pp.Feedback(form="static")},
+        "sampled": {"feedback": pp.Feedback(control_period=2e-3)},
         "heavier plant": {"plant": pp.Robot.from_urdf(_incline_xml(cart_mass=0.55))},
-        "noise": {"control_period": 2e-3, "measurement_noise": 1e-3, "seed": 1},
+        "noise": {"feedback": pp.Feedback(control_period=2e-3, measurement_noise=1e-3), "seed": 1},
     }
     return c, Q0, kw.get(name, {})
 
@@ -457,7 +496,9 @@ def test_recorded_diagnostics_match_the_per_sample_methods(robot, name):
     """Every recorded signal against the PIDPBC method that defines it, at every sample;
     H_d and U rest on V_N integrated along the motion instead of a quadrature per sample."""
     c, q0, kw = _case(name, robot)
-    tr = pp.simulate(c, q0, t_final=2.0, n_out=41, setpoints=[(1.0, c.q_star)], **kw)
+    tr = pp.simulate(
+        c, q0, t_final=2.0, solver=pp.Solver(n_out=41), setpoints=[(1.0, c.q_star)], **kw
+    )
     assert tr.success, tr.message
     scale = np.abs(tr.H_d).max()
     for k in range(len(tr)):
@@ -491,7 +532,13 @@ def test_the_engine_does_not_import_the_controller_module():
 # ---------------------------------------------------------------------------- fixed step
 def test_sampled_data_is_one_rk4_integration_per_tick(ctrl):
     """1 kHz for 1 s with outputs on the ticks: exactly 4 evaluations (one RK4 step) a tick."""
-    tr = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=np.linspace(0.0, 1.0, 101), control_period=1e-3)
+    tr = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=1.0,
+        solver=pp.Solver(t_eval=np.linspace(0.0, 1.0, 101)),
+        feedback=pp.Feedback(control_period=1e-3),
+    )
     assert tr.success and tr.nfev == 4 * 1000, tr.nfev
 
 
@@ -499,10 +546,14 @@ def test_sampled_data_fixed_step_error_is_fourth_order_and_small(ctrl):
     """T = 4 ms: the default step h = 1 ms and h/2, h/4 against h/8. The error falls as h^4
     and is far below the O(T) effect of the zero-order hold (test_simulate: ~1e-3)."""
     t_eval = np.linspace(0.0, 2.0, 21)
-    kw = {"t_final": 2.0, "t_eval": t_eval, "control_period": 4e-3}
-    ref = pp.simulate(ctrl, Q0, max_step=1.25e-4, **kw)
+    kw = {
+        "t_final": 2.0,
+        "solver": pp.Solver(t_eval=t_eval),
+        "feedback": pp.Feedback(control_period=4e-3),
+    }
+    ref = pp.simulate(ctrl, Q0, solver=pp.Solver(max_step=1.25e-4), **kw)
     errs = [
-        float(np.abs(pp.simulate(ctrl, Q0, max_step=h, **kw).q - ref.q).max())
+        float(np.abs(pp.simulate(ctrl, Q0, solver=pp.Solver(max_step=h), **kw).q - ref.q).max())
         for h in (1e-3, 5e-4, 2.5e-4)
     ]
     assert errs[0] <= 1e-7, errs
@@ -514,9 +565,21 @@ def test_sampled_data_samples_between_ticks_lie_on_the_motion(ctrl):
     """A sample inside a tick (partial RK4 step) agrees with a run whose ticks it falls on."""
     T = 0.01
     t_mid = np.array([0.255, 0.505])
-    a = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=t_mid, control_period=T)
+    a = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=1.0,
+        solver=pp.Solver(t_eval=t_mid),
+        feedback=pp.Feedback(control_period=T),
+    )
     grid = np.union1d(np.arange(0.0, 1.0 + 1e-12, 0.005), t_mid)
-    b = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=grid, control_period=T, max_step=0.005)
+    b = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=1.0,
+        solver=pp.Solver(t_eval=grid, max_step=0.005),
+        feedback=pp.Feedback(control_period=T),
+    )
     for ts in t_mid:
         np.testing.assert_allclose(a.sample(ts).q, b.sample(ts).q, rtol=0, atol=1e-9)
 
@@ -531,18 +594,38 @@ def test_initial_state_and_set_points_outside_the_joint_limits_are_refused(ctrl)
     assert np.isfinite(lo[i]) and np.isfinite(hi[i])
     outside = np.array([0.1, hi[i] + 1e-6])
     with pytest.raises(pp.ConfigurationError, match=r"q0: cart = .* outside its joint limits"):
-        pp.simulate(ctrl, outside, t_final=0.1, n_out=2)
+        pp.simulate(ctrl, outside, t_final=0.1, solver=pp.Solver(n_out=2))
     with pytest.raises(pp.ConfigurationError, match=r"setpoints\[0\] q_star: cart"):
-        pp.simulate(ctrl, [0.1, 0.0], t_final=0.2, n_out=2, setpoints=[(0.1, [lo[i] - 0.5])])
-    inside = pp.simulate(ctrl, np.array([0.1, hi[i] - 1e-6]), t_final=0.05, n_out=2)
+        pp.simulate(
+            ctrl,
+            [0.1, 0.0],
+            t_final=0.2,
+            solver=pp.Solver(n_out=2),
+            setpoints=[(0.1, [lo[i] - 0.5])],
+        )
+    inside = pp.simulate(
+        ctrl, np.array([0.1, hi[i] - 1e-6]), t_final=0.05, solver=pp.Solver(n_out=2)
+    )
     assert inside.success, inside.message
     with pytest.warns(pp.JointLimitWarning, match="outside its joint limits"):
-        warned = pp.simulate(ctrl, outside, t_final=0.05, n_out=2, joint_limits="warn")
+        warned = pp.simulate(
+            ctrl,
+            outside,
+            t_final=0.05,
+            solver=pp.Solver(n_out=2),
+            physics=pp.Physics(joint_limits="warn"),
+        )
     assert warned.q[0, i] == outside[i]
-    ignored = pp.simulate(ctrl, outside, t_final=0.05, n_out=2, joint_limits="ignore")
+    ignored = pp.simulate(
+        ctrl,
+        outside,
+        t_final=0.05,
+        solver=pp.Solver(n_out=2),
+        physics=pp.Physics(joint_limits="ignore"),
+    )
     np.testing.assert_array_equal(ignored.q, warned.q)
     with pytest.raises(pp.ConfigurationError, match="joint_limits must be one of"):
-        pp.simulate(ctrl, [0.1, 0.0], t_final=0.05, joint_limits=True)
+        pp.simulate(ctrl, [0.1, 0.0], t_final=0.05, physics=pp.Physics(joint_limits=True))
 
 
 def test_a_continuous_joint_has_no_limit_to_refuse():

@@ -37,7 +37,7 @@ def _loop(ctrl, q0, **changes):
     kw = {
         k: p.default
         for k, p in inspect.signature(simulate).parameters.items()
-        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
+        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints", "deprecated")
     }
     kw.update(changes)
     return closed_loop.ClosedLoop(options.make_options(ctrl, q0, None, 1.0, (), kw))
@@ -84,13 +84,13 @@ def test_continuous_vector_field_names_a_non_finite_state_as_the_general_one(cas
     assert loop.monitor.nfev == 1  # counted once, by the general vector field
 
 
-@pytest.mark.parametrize("plant", [{}, {"disturbance": [0.3]}])
+@pytest.mark.parametrize("plant", [{}, {"physics": pp.Physics(disturbance=[0.3])}])
 def test_sampled_step_is_the_general_step(case, plant):
     ctrl, q0 = case
     m = ctrl.robot.m
     if "disturbance" in plant:
-        plant = {"disturbance": np.full(m, 0.3)}
-    loop = _loop(ctrl, q0, control_period=1e-3, **plant)
+        plant = {"physics": pp.Physics(disturbance=np.full(m, 0.3))}
+    loop = _loop(ctrl, q0, feedback=pp.Feedback(control_period=1e-3), **plant)
     stepper = sampled._FixedStep(loop, None)
     tau = np.linspace(-2.0, 2.0, m)
     loop.held_tau = tau
@@ -105,7 +105,12 @@ def test_sampled_step_is_the_general_step(case, plant):
 def test_sampled_step_keeps_the_general_path_with_damping_or_a_time_varying_disturbance(case):
     ctrl, q0 = case
     m = ctrl.robot.m
-    loop = _loop(ctrl, q0, control_period=1e-3, disturbance=lambda t: np.full(m, t))
+    loop = _loop(
+        ctrl,
+        q0,
+        feedback=pp.Feedback(control_period=1e-3),
+        physics=pp.Physics(disturbance=lambda t: np.full(m, t)),
+    )
     stepper = sampled._FixedStep(loop, None)
     stepper.hold(np.zeros(m))
     assert stepper.fast is None
@@ -115,8 +120,8 @@ def test_samples_of_a_step_recorded_as_a_block_do_not_depend_on_the_others():
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
     grid = np.linspace(0.0, 4.0, 801)
-    full = pp.simulate(ctrl, Q0, t_final=4.0, t_eval=grid)
-    some = pp.simulate(ctrl, Q0, t_final=4.0, t_eval=grid[::7])
+    full = pp.simulate(ctrl, Q0, t_final=4.0, solver=pp.Solver(t_eval=grid))
+    some = pp.simulate(ctrl, Q0, t_final=4.0, solver=pp.Solver(t_eval=grid[::7]))
     rows = np.searchsorted(full.t, some.t)  # the run's end is recorded in both
     assert np.array_equal(full.t[rows], some.t) and len(some.t) > 100
     assert np.array_equal(full.q[rows], some.q) and np.array_equal(full.v[rows], some.v)

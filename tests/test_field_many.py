@@ -91,7 +91,13 @@ def test_many_is_the_field_row_after_row(kind, name):
 
 
 def _run(ctrl, q0, setpoints):
-    return pp.simulate(ctrl, q0, t_final=4.0, setpoints=setpoints, n_out=801, rtol=1e-9, atol=1e-11)
+    return pp.simulate(
+        ctrl,
+        q0,
+        t_final=4.0,
+        setpoints=setpoints,
+        solver=pp.Solver(n_out=801, rtol=1e-9, atol=1e-11),
+    )
 
 
 @pytest.mark.parametrize(("kind", "name"), CONTROLLERS)

@@ -189,7 +189,7 @@ def test_unwritable_folder(tmp_path):
 def traj():
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
-    return pp.simulate(ctrl, [0.2, -0.3], t_final=0.5, n_out=21)
+    return pp.simulate(ctrl, [0.2, -0.3], t_final=0.5, solver=pp.Solver(n_out=21))
 
 
 def test_save_figure_broken_in_the_middle_keeps_the_old_image(tmp_path, traj):

@@ -66,7 +66,7 @@ def _loop(ctrl, q0, setpoints=(), **changes):
     kw = {
         k: p.default
         for k, p in inspect.signature(simulate).parameters.items()
-        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
+        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints", "deprecated")
     }
     kw.update(changes)
     return closed_loop.ClosedLoop(options.make_options(ctrl, q0, None, 2.0, setpoints, kw))
@@ -173,11 +173,11 @@ def test_plants_that_are_not_the_model_keep_pin_aba():
     assert _loop(ctrl, q0, plant=pp.Robot.from_urdf(robot.urdf_xml, actuated=["cart"])).fused
     heavier = pp.load_model("cart_pendulum_incline", pendulum_mass=0.2)
     assert not _loop(ctrl, q0, plant=heavier).fused
-    assert not _loop(ctrl, q0, disturbance=[0.1]).fused
+    assert not _loop(ctrl, q0, physics=pp.Physics(disturbance=[0.1])).fused
     assert not _loop(ctrl, q0, torque_limits=[5.0]).fused
-    assert not _loop(ctrl, q0, record_dissipation=True).fused
+    assert not _loop(ctrl, q0, solver=pp.Solver(record_dissipation=True)).fused
     assert not _loop(ctrl.with_form("static"), q0).fused
-    assert not _loop(ctrl, q0, control_period=1e-3).fused
+    assert not _loop(ctrl, q0, feedback=pp.Feedback(control_period=1e-3)).fused
 
 
 @pytest.mark.parametrize("name", FUSED)
@@ -185,9 +185,9 @@ def test_the_fused_run_is_the_pin_aba_run(name, monkeypatch):
     ctrl = _controller(name)
     n = ctrl.robot.n
     q0 = np.full(n, 0.1) if name != "cart_pendulum_incline" else np.array([0.35, -0.6])
-    fused = pp.simulate(ctrl, q0, t_final=2.0, n_out=41)
+    fused = pp.simulate(ctrl, q0, t_final=2.0, solver=pp.Solver(n_out=41))
     monkeypatch.setattr(type(ctrl), "model_field", lambda self: None)
-    general = pp.simulate(ctrl, q0, t_final=2.0, n_out=41)
+    general = pp.simulate(ctrl, q0, t_final=2.0, solver=pp.Solver(n_out=41))
     assert fused.success and general.success
     for a, b in ((fused.q, general.q), (fused.v, general.v), (fused.z1, general.z1)):
         assert np.abs(a - b).max() <= RUN_ATOL, (name, np.abs(a - b).max())
@@ -195,11 +195,11 @@ def test_the_fused_run_is_the_pin_aba_run(name, monkeypatch):
 
 def test_a_controller_pickles_after_a_fused_run():
     ctrl = _controller("cart_pendulum_incline")
-    tr = pp.simulate(ctrl, np.array([0.35, -0.6]), t_final=0.5, n_out=2)
+    tr = pp.simulate(ctrl, np.array([0.35, -0.6]), t_final=0.5, solver=pp.Solver(n_out=2))
     assert tr.success and "_field" in ctrl.__dict__
     back = pickle.loads(pickle.dumps(ctrl))
     assert "_field" not in back.__dict__ and back.model_field() is not None
-    again = pp.simulate(back, np.array([0.35, -0.6]), t_final=0.5, n_out=2)
+    again = pp.simulate(back, np.array([0.35, -0.6]), t_final=0.5, solver=pp.Solver(n_out=2))
     assert np.array_equal(again.q, tr.q)
 
 

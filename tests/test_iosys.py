@@ -35,7 +35,12 @@ CRANE_GAINS = pp.Gains(ke=0.4, ka=0.3, ku=2.0, KP=12.0, KI=5.0, KD=0.07)
 def round_trip(ctrl, q0, v0=None, t_final=3.0, plant=None):
     """max |difference| of q, v, xi and tau between simulate and python-control."""
     traj = pp.simulate(
-        ctrl, q0, v0, t_final=t_final, n_out=31, method="DOP853", plant=plant, **TIGHT
+        ctrl,
+        q0,
+        v0,
+        t_final=t_final,
+        solver=pp.Solver(n_out=31, method="DOP853", **TIGHT),
+        plant=plant,
     )
     assert traj.success, traj.message
     loop = iosys.closed_loop_iosystem(ctrl, plant=plant)

@@ -347,7 +347,9 @@ def test_sec62_nonlinear_run_decays_at_the_slowest_pole():
     exp(Re lambda t): its fitted rate on 3-6 s matches the linearisation (measured 2e-5)."""
     robot = _robot("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, PAPER_GAINS, [0.0, 0.0])
-    tr = pp.simulate(ctrl, np.array([np.radians(20.0), -0.6]), t_final=6.0, n_out=301)
+    tr = pp.simulate(
+        ctrl, np.array([np.radians(20.0), -0.6]), t_final=6.0, solver=pp.Solver(n_out=301)
+    )
     assert tr.success, tr.message
     red = ctrl.linearize().reduced()
     w, left = np.linalg.eig(red.A.T)

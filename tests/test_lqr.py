@@ -234,7 +234,11 @@ def incline_run():
     robot = pp.load_model("cart_pendulum_incline")
     lqr = pp.LQR(robot, np.zeros(2))
     traj = pp.simulate(
-        lqr, np.array([0.1, -0.2]), t_final=10.0, n_out=401, setpoints=[(5.0, [0.0, -0.3])]
+        lqr,
+        np.array([0.1, -0.2]),
+        t_final=10.0,
+        solver=pp.Solver(n_out=401),
+        setpoints=[(5.0, [0.0, -0.3])],
     )
     return lqr, traj
 

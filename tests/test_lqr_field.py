@@ -144,7 +144,7 @@ def _loop(ctrl, q0, setpoints=(), t_final=3.0, **changes):
     kw = {
         k: p.default
         for k, p in inspect.signature(simulate).parameters.items()
-        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
+        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints", "deprecated")
     }
     kw.update(changes)
     return closed_loop.ClosedLoop(options.make_options(ctrl, q0, None, t_final, setpoints, kw))
@@ -185,7 +185,7 @@ def test_the_fused_run_is_the_checked_run_and_the_pin_aba_run(name, monkeypatch)
     ctrl = _lqr(name)
     n = ctrl.robot.n
     q0 = _q_star(ctrl.robot) + 0.15
-    kw = {"t_final": 3.0, "n_out": 61, "rtol": 1e-9, "atol": 1e-11}
+    kw = {"t_final": 3.0, "solver": pp.Solver(n_out=61, rtol=1e-9, atol=1e-11)}
     assert _loop(ctrl, q0).fused
     fused = pp.simulate(ctrl, q0, **kw)
     with monkeypatch.context() as mp:
@@ -270,7 +270,7 @@ def test_a_subclass_with_its_own_law_keeps_it(cls):
     b, _ = ctrl.control_unchecked(q, v, np.zeros(0))
     plain = pp.LQR(robot, np.zeros(2)).control(q, v)[0]
     assert np.array_equal(a, b) and not np.allclose(a, plain), cls.__name__
-    tr = pp.simulate(ctrl, np.array([0.2, 0.1]), t_final=0.2, n_out=3)
+    tr = pp.simulate(ctrl, np.array([0.2, 0.1]), t_final=0.2, solver=pp.Solver(n_out=3))
     assert tr.success
     np.testing.assert_array_equal(tr.tau[0], ctrl.control(tr.q[0], tr.v[0])[0])
 
@@ -291,19 +291,19 @@ def test_springs_and_continuous_joints_keep_the_general_path(name):
     assert ctrl.model_field() is None
     q0 = _q_star(ctrl.robot) + 0.05
     assert not _loop(ctrl, q0).fused
-    tr = pp.simulate(ctrl, q0, t_final=1.0, n_out=3)
+    tr = pp.simulate(ctrl, q0, t_final=1.0, solver=pp.Solver(n_out=3))
     assert tr.success and np.all(np.isfinite(tr.q))
 
 
 def test_a_controller_pickles_after_a_fused_run():
     ctrl = _lqr("overhead_crane")
     q0 = np.full(4, 0.1)
-    tr = pp.simulate(ctrl, q0, t_final=0.5, n_out=2)
+    tr = pp.simulate(ctrl, q0, t_final=0.5, solver=pp.Solver(n_out=2))
     assert tr.success and "_field" in ctrl.__dict__
     back = pickle.loads(pickle.dumps(ctrl))
     assert not any(key in back.__dict__ for key in lqrmod._CACHES)
     assert back.model_field() is not None
-    again = pp.simulate(back, q0, t_final=0.5, n_out=2)
+    again = pp.simulate(back, q0, t_final=0.5, solver=pp.Solver(n_out=2))
     assert np.array_equal(again.q, tr.q) and again.nfev == tr.nfev
 
 
@@ -328,5 +328,5 @@ def test_worker_processes_run_the_fused_field_bit_for_bit():
     for a, b, q0 in zip(serial.trajectories, par.trajectories, q0s, strict=True):
         assert a.success and b.success
         assert np.array_equal(a.q, b.q) and np.array_equal(a.v, b.v) and a.nfev == b.nfev
-        alone = pp.simulate(ctrl, q0, t_final=1.0, n_out=5)
+        alone = pp.simulate(ctrl, q0, t_final=1.0, solver=pp.Solver(n_out=5))
         assert np.array_equal(alone.q, a.q)

@@ -383,7 +383,9 @@ def test_simulate_mujoco_holds_the_torque_law_of_each_tick(cart):
     rule, qdd is MuJoCo's under the held torque, and t = k T."""
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
     T = 0.01
-    tr = simulate_mujoco(c, Q0_CART, t_final=0.5, control_period=T, substeps=4, n_out=51)
+    tr = simulate_mujoco(
+        c, Q0_CART, t_final=0.5, control_period=T, substeps=4, solver=pp.Solver(n_out=51)
+    )
     assert tr.success, tr.message
     assert tr.engine == "mujoco" and tr.control_period == T
     assert tr.coordinate_names == cart.coordinate_names
@@ -419,8 +421,15 @@ def test_simulate_mujoco_holds_the_torque_law_of_each_tick(cart):
 
 def test_simulate_engine_mujoco_is_simulate_mujoco(cart):
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
-    a = pp.simulate(c, Q0_CART, t_final=0.2, control_period=2e-3, n_out=11, engine="mujoco")
-    b = simulate_mujoco(c, Q0_CART, t_final=0.2, control_period=2e-3, n_out=11)
+    a = pp.simulate(
+        c,
+        Q0_CART,
+        t_final=0.2,
+        solver=pp.Solver(n_out=11),
+        feedback=pp.Feedback(control_period=2e-3),
+        engine="mujoco",
+    )
+    b = simulate_mujoco(c, Q0_CART, t_final=0.2, control_period=2e-3, solver=pp.Solver(n_out=11))
     assert a.engine == b.engine == "mujoco"
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.tau, b.tau)
@@ -433,13 +442,24 @@ def _compare(c, q0, t_final, T=1e-3, substeps=(1,), n_out=51, ref_steps=1, **kw)
     ``ref_steps`` steps a tick (max_step = T / ref_steps).
     """
     ref = pp.simulate(
-        c, q0, t_final=t_final, n_out=n_out, control_period=T, max_step=T / ref_steps, **kw
+        c,
+        q0,
+        t_final=t_final,
+        solver=pp.Solver(n_out=n_out, max_step=T / ref_steps),
+        feedback=pp.Feedback(control_period=T),
+        **kw,
     )
     assert ref.success, ref.message
     diffs = []
     for sub in substeps:
         tr = simulate_mujoco(
-            c, q0, t_final=t_final, control_period=T, substeps=sub, n_out=n_out, **kw
+            c,
+            q0,
+            t_final=t_final,
+            control_period=T,
+            substeps=sub,
+            solver=pp.Solver(n_out=n_out),
+            **kw,
         )
         assert tr.success, tr.message
         np.testing.assert_allclose(tr.t, ref.t, rtol=0, atol=1e-12)
@@ -481,14 +501,18 @@ def test_other_forms_of_the_law_as_the_pinocchio_engine(case):
     engine, 1 s at T = 1 ms."""
     if case == "static form":
         robot = pp.load_model("cart_pendulum_incline")
-        c, q0, kw = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2)), Q0_CART, {"form": "static"}
+        c, q0, kw = (
+            pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2)),
+            Q0_CART,
+            {"feedback": pp.Feedback(form="static")},
+        )
     else:
         robot = pp.load_model("overhead_crane")
         c = pp.PIDPBC(
             robot, CRANE_GAINS, np.zeros(4), derivative="filtered", derivative_filter=(30.0, 30.0)
         )
         q0, kw = Q0_CRANE, {}
-    ref, diffs = _compare(c, q0, 1.0, n_out=11, **kw)
+    ref, diffs = _compare(c, q0, 1.0, solver=pp.Solver(n_out=11), **kw)
     assert diffs[0] <= TOL_SAME_RK4, (case, diffs)
     assert ref.xi.shape[1] == (0 if case == "static form" else 2 * robot.m)
 
@@ -500,12 +524,12 @@ def test_setpoints_noise_saturation_and_disturbance_as_the_pinocchio_engine(cart
     c = pp.PIDPBC(cart, PAPER_GAINS, np.zeros(2))
     kw = {
         "setpoints": [(0.5, [-0.1])],
-        "measurement_noise": (1e-4, 1e-3),
+        "feedback": pp.Feedback(measurement_noise=(1e-4, 1e-3)),
+        "physics": pp.Physics(disturbance=[0.2]),
         "seed": 3,
         "torque_limits": [6.0],
-        "disturbance": [0.2],
     }
-    ref, diffs = _compare(c, Q0_CART, 1.0, n_out=21, **kw)
+    ref, diffs = _compare(c, Q0_CART, 1.0, solver=pp.Solver(n_out=21), **kw)
     assert diffs[0] <= TOL_SAME_RK4, diffs
     assert ref.setpoint_times == (0.5,) and np.count_nonzero(ref.t == 0.5) == 2
     assert ref.torque_saturation.count > 0  # the limit was active
@@ -521,9 +545,9 @@ def test_time_varying_disturbance_is_held_per_physics_step(cart):
         0.5,
         T=2e-3,
         substeps=(1, 2),
-        n_out=11,
+        solver=pp.Solver(n_out=11),
+        physics=pp.Physics(disturbance=lambda t: np.array([0.5 * math.sin(20.0 * t)])),
         ref_steps=16,
-        disturbance=lambda t: np.array([0.5 * math.sin(20.0 * t)]),
     )
     assert diffs[0] <= 5e-5, diffs  # measured 1.8e-5 at h = 2 ms
     assert 0.15 <= diffs[1] / diffs[0] <= 0.35, diffs
@@ -537,9 +561,11 @@ def test_urdf_damping_as_the_pinocchio_engine():
     q0 = np.array([0.3, 0.0])
     runs = {}
     for damping in (True, False):
-        _, diffs = _compare(pd, q0, 2.0, damping=damping)
+        _, diffs = _compare(pd, q0, 2.0, physics=pp.Physics(damping=damping))
         assert diffs[0] <= TOL_SAME_RK4, (damping, diffs)
-        runs[damping] = simulate_mujoco(pd, q0, t_final=2.0, n_out=51, damping=damping)
+        runs[damping] = simulate_mujoco(
+            pd, q0, t_final=2.0, solver=pp.Solver(n_out=51), physics=pp.Physics(damping=damping)
+        )
     assert np.abs(runs[True].q - runs[False].q).max() > 1e-3  # damping matters here
 
 
@@ -548,7 +574,9 @@ def test_a_user_controller_runs_on_mujoco():
     law at each tick and the cart goes to q_a*."""
     robot = pp.load_model("cart_pole")
     pd = PD(robot, kp=20.0, kd=10.0, q_star=[0.0, 0.3])
-    tr = simulate_mujoco(pd, np.array([math.pi, 0.0]), t_final=8.0, control_period=2e-3, n_out=81)
+    tr = simulate_mujoco(
+        pd, np.array([math.pi, 0.0]), t_final=8.0, control_period=2e-3, solver=pp.Solver(n_out=81)
+    )
     assert tr.success, tr.message
     # the undamped pendulum keeps swinging and shaking the cart about its set point
     assert abs(tr.q[tr.t >= 6.0, 1].mean() - 0.3) <= 1e-2, tr.q[-1]
@@ -563,13 +591,16 @@ def test_stops_are_reported():
     robot = pp.load_model("cart_pole")
     q0 = np.array([math.pi, 0.01])
     singular = PD(robot, kp=-50.0, kd=0.0, singular_beyond=0.5)  # pushes the cart away
-    tr = simulate_mujoco(singular, q0, t_final=5.0, n_out=11)
+    tr = simulate_mujoco(singular, q0, t_final=5.0, solver=pp.Solver(n_out=11))
     assert tr.status == "singular_gain", tr.message
     assert "PD undefined" in tr.message and tr.t_end < 5.0
     assert abs(tr.q[-1, 1]) > 0.5
 
     runaway = simulate_mujoco(
-        PD(robot, kp=-50.0, kd=0.0), q0, t_final=5.0, n_out=11, max_state_norm=10.0
+        PD(robot, kp=-50.0, kd=0.0),
+        q0,
+        t_final=5.0,
+        solver=pp.Solver(n_out=11, max_state_norm=10.0),
     )
     assert runaway.status == "diverged", runaway.message
     assert "max(|q|, |v|) reached 10" in runaway.message
@@ -580,7 +611,9 @@ def test_stops_are_reported():
         def stop_margin(self, q, v, xi):
             return 0.2 - abs(q[1])
 
-    margin = simulate_mujoco(WithMargin(robot, kp=-50.0, kd=0.0), q0, t_final=5.0, n_out=11)
+    margin = simulate_mujoco(
+        WithMargin(robot, kp=-50.0, kd=0.0), q0, t_final=5.0, solver=pp.Solver(n_out=11)
+    )
     assert margin.status == "singular_gain", margin.message
     # stops at the first tick past 1e-3 of the initial margin 0.19
     assert 0.2 - 0.19e-3 <= abs(margin.q[-1, 1]) <= 0.21, margin.q[-1]
@@ -592,7 +625,7 @@ def test_simulate_mujoco_rejects_bad_arguments(cart):
     with pytest.raises(ConfigurationError, match="substeps"):
         simulate_mujoco(c, Q0_CART, t_final=1.0, substeps=0)
     with pytest.raises(ConfigurationError, match="max_step"):
-        simulate_mujoco(c, Q0_CART, t_final=1.0, max_step=1e-4)
+        simulate_mujoco(c, Q0_CART, t_final=1.0, solver=pp.Solver(max_step=1e-4))
     with pytest.raises(ConfigurationError, match=r"q0 has shape \(3,\)"):
         simulate_mujoco(c, np.zeros(3), t_final=1.0)
     with pytest.raises(ConfigurationError, match="plant"):
@@ -600,7 +633,7 @@ def test_simulate_mujoco_rejects_bad_arguments(cart):
     with pytest.raises(ConfigurationError, match="control_period"):
         pp.simulate(c, Q0_CART, t_final=1.0, engine="mujoco")
     with pytest.raises(ConfigurationError, match="record_dissipation"):
-        simulate_mujoco(c, Q0_CART, t_final=1.0, record_dissipation=True)
+        simulate_mujoco(c, Q0_CART, t_final=1.0, solver=pp.Solver(record_dissipation=True))
 
 
 def test_meshes_outside_the_robots_folders_are_not_read(tmp_path):

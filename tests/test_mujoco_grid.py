@@ -54,7 +54,11 @@ def test_any_t_final_ends_on_it_exactly(ctrl, t_final, T, substeps):
     after it takes ceil(L / h) shortened steps (counted by nfev), and the run agrees with
     the Pinocchio engine's run of the same sampled law at every sample."""
     h = T / substeps
-    kw = {"t_final": t_final, "control_period": T, "max_step": h, "t_eval": [0.0, t_final]}
+    kw = {
+        "t_final": t_final,
+        "solver": pp.Solver(max_step=h, t_eval=[0.0, t_final]),
+        "feedback": pp.Feedback(control_period=T),
+    }
     mj = pp.simulate(ctrl, Q0, engine="mujoco", **kw)
     assert mj.status == "success", mj.message
     assert mj.t[-1] == t_final  # exactly, not the nearest multiple of h
@@ -77,7 +81,11 @@ def test_t_eval_off_the_grid_agrees_with_the_pinocchio_engine(ctrl):
     k = np.arange(1, 41)
     fraction = 0.1 + 0.8 * ((0.618 * k) % 1.0)  # of a step past the step k * 50
     t_eval = np.r_[0.0, h * (50 * k + fraction)]
-    kw = {"t_final": T_FINAL, "control_period": T, "max_step": h, "t_eval": t_eval}
+    kw = {
+        "t_final": T_FINAL,
+        "solver": pp.Solver(max_step=h, t_eval=t_eval),
+        "feedback": pp.Feedback(control_period=T),
+    }
     mj = pp.simulate(ctrl, Q0, engine="mujoco", **kw)
     ref = pp.simulate(ctrl, Q0, **kw)
     assert mj.success and ref.success, (mj.message, ref.message)
@@ -102,11 +110,15 @@ def test_samples_off_the_step_grid_have_the_runs_own_fourth_order_error(ctrl):
     off = on[:-1] + 0.37 * T + 1.234e-4
     t_eval = np.sort(np.r_[on, off])
     is_on = np.isin(t_eval, on)
-    kw = {"t_final": T_FINAL, "control_period": T, "t_eval": t_eval}
-    ref = pp.simulate(ctrl, Q0, max_step=T / 32, **kw)
+    kw = {
+        "t_final": T_FINAL,
+        "solver": pp.Solver(t_eval=t_eval),
+        "feedback": pp.Feedback(control_period=T),
+    }
+    ref = pp.simulate(ctrl, Q0, solver=pp.Solver(max_step=T / 32), **kw)
     errors = []
     for substeps in (1, 2):
-        mj = pp.simulate(ctrl, Q0, engine="mujoco", max_step=T / substeps, **kw)
+        mj = pp.simulate(ctrl, Q0, engine="mujoco", solver=pp.Solver(max_step=T / substeps), **kw)
         assert mj.success, mj.message
         e = _diff(mj, ref)[:-1]  # the last row is t_final
         e_on, e_off = e[is_on].max(), e[~is_on].max()
@@ -119,9 +131,9 @@ def test_samples_off_the_step_grid_have_the_runs_own_fourth_order_error(ctrl):
 def test_the_run_does_not_depend_on_its_output_times(ctrl):
     """After a sample's partial step the step's start is put back: the state at t_final is
     the same, bit for bit, with 2 output times or with 301 off the grid."""
-    kw = {"t_final": T_FINAL, "control_period": 1e-3}
-    few = pp.simulate(ctrl, Q0, engine="mujoco", n_out=2, **kw)
-    many = pp.simulate(ctrl, Q0, engine="mujoco", n_out=301, **kw)
+    kw = {"t_final": T_FINAL, "feedback": pp.Feedback(control_period=1e-3)}
+    few = pp.simulate(ctrl, Q0, engine="mujoco", solver=pp.Solver(n_out=2), **kw)
+    many = pp.simulate(ctrl, Q0, engine="mujoco", solver=pp.Solver(n_out=301), **kw)
     assert few.t[-1] == many.t[-1] == T_FINAL
     np.testing.assert_array_equal(few.q[-1], many.q[-1])
     np.testing.assert_array_equal(few.v[-1], many.v[-1])
@@ -133,9 +145,9 @@ def test_a_set_point_time_off_the_grid(ctrl):
     at the change, the next tick at 0.501 s; as the Pinocchio engine."""
     kw = {
         "t_final": 1.0 + 3.7e-4,
-        "control_period": 1e-3,
+        "solver": pp.Solver(n_out=23),
+        "feedback": pp.Feedback(control_period=1e-3),
         "setpoints": [(0.5003, [-0.1])],
-        "n_out": 23,
     }
     mj = pp.simulate(ctrl, Q0, engine="mujoco", **kw)
     ref = pp.simulate(ctrl, Q0, **kw)

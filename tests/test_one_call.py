@@ -71,7 +71,7 @@ def test_one_call_gives_a_converging_loop_within_the_limits(name):
     t_final = max(10.0, 12.0 / res.decay_rate)
     Q0, V0 = res.region.sample(RUNS, seed=1)
     for q0, v0 in zip(Q0, V0, strict=True):
-        tr = pp.simulate(res.controller, q0, v0, t_final=t_final, n_out=301, **kw)
+        tr = pp.simulate(res.controller, q0, v0, t_final=t_final, solver=pp.Solver(n_out=301), **kw)
         assert tr.converged, (name, q0, v0, tr.convergence())
         if declared:
             assert np.all(np.abs(tr.tau) <= limit * (1 + 1e-12)), (name, np.abs(tr.tau).max())

@@ -268,7 +268,9 @@ def test_compare_runs_each_controller_over_its_own_horizon(paper, slow_lqr):
     assert "horizon [s]" in text.splitlines()[0]
     assert f"{auto['LQR'].t_final:.3g}" in text and "c / decay" in text
     # a direct run over that horizon converges too
-    traj = pp.simulate(slow_lqr, QUICK["q0"], t_final=auto["LQR"].t_final, n_out=1001)
+    traj = pp.simulate(
+        slow_lqr, QUICK["q0"], t_final=auto["LQR"].t_final, solver=pp.Solver(n_out=1001)
+    )
     assert traj.is_converged(q_tol=1e-3, v_tol=1e-2)
     # the cap
     capped = pp.compare([slow_lqr], dict(QUICK, t_final=5.0, max_t_final=10.0), ["LQR"])

@@ -51,7 +51,8 @@ def _sec62(robot, gains=PAPER_GAINS, cancel=True, **kw):
 def runs(robot):
     """The Sec. 6.2 scenario in both variants, with the dissipation integrated."""
     return {
-        cancel: _sec62(robot, cancel=cancel, record_dissipation=True) for cancel in (True, False)
+        cancel: _sec62(robot, cancel=cancel, solver=pp.Solver(record_dissipation=True))
+        for cancel in (True, False)
     }
 
 
@@ -162,7 +163,7 @@ def test_storage_equals_lyapunov_function_with_z10(runs, cancel):
 
 @pytest.mark.slow
 def test_integrator_and_static_forms_agree_without_cancellation(robot, runs):
-    static = _sec62(robot, cancel=False, form="static")
+    static = _sec62(robot, cancel=False, feedback=pp.Feedback(form="static"))
     assert static.success
     assert np.abs(static.q - runs[False].q).max() <= 1e-8
     np.testing.assert_allclose(static.z1, runs[False].z1, rtol=0, atol=1e-7)
@@ -206,7 +207,7 @@ def test_prop5_converges_where_A7_fails(robot):
     converges. So a Prop. 5 run that converges can only leave A7 where it does not go."""
     gains = PAPER_GAINS.replace(ku=-450.0)
     c = pp.PIDPBC(robot, gains, np.zeros(2))
-    tr = pp.simulate(c, Q0, t_final=10.0, n_out=201)
+    tr = pp.simulate(c, Q0, t_final=10.0, solver=pp.Solver(n_out=201))
     assert tr.success, tr.message
     assert np.abs(tr.q).max() <= 1.0 and np.abs(tr.v).max() <= 10.0  # bounded
     assert np.abs(tr.final_error()).max() <= 1e-6, tr.final_error()
@@ -235,7 +236,7 @@ def test_other_benchmarks_regulated_with_checked_gains(name, gains, q0, tol):
     c = pp.PIDPBC(robot, gains, np.zeros(robot.n))
     report = c.check_gains(samples=256)
     assert report.lyapunov_stable, str(report)  # A5 and A7 on the default domain
-    tr = pp.simulate(c, np.array(q0), t_final=20.0, n_out=201)
+    tr = pp.simulate(c, np.array(q0), t_final=20.0, solver=pp.Solver(n_out=201))
     assert tr.success, tr.message
     assert np.abs(tr.final_error()).max() <= tol, (name, tr.final_error())
     scale = np.abs(tr.H_d).max()
@@ -261,6 +262,6 @@ def test_approximate_differentiator_is_not_adequate_for_the_pendulum(robot, band
     K0 = c.nonlinear_gain(Q0)[0, 0]
     rate = -(bandwidth * (K0 - PAPER_GAINS.ke) / PAPER_GAINS.ke + bandwidth)
     assert rate > 0
-    tr = pp.simulate(c, Q0, t_final=1.0, n_out=101, max_state_norm=1e3)
+    tr = pp.simulate(c, Q0, t_final=1.0, solver=pp.Solver(n_out=101, max_state_norm=1e3))
     assert tr.status == "diverged", tr.message
     assert tr.t_end <= 20.0 / rate, (bandwidth, tr.t_end, rate)

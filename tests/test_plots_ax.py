@@ -25,12 +25,12 @@ DATA_TOL = 1e-12
 
 @pytest.fixture(scope="module")
 def traj(paper: pp.PIDPBC) -> pp.Trajectory:
-    return pp.SEC_6_2.simulate(paper, n_out=101)
+    return pp.SEC_6_2.simulate(paper, solver=pp.Solver(n_out=101))
 
 
 @pytest.fixture(scope="module")
 def lqr_traj(lqr: pp.LQR) -> pp.Trajectory:
-    return pp.simulate(lqr, np.array([0.2, -0.1]), t_final=3.0, n_out=61)
+    return pp.simulate(lqr, np.array([0.2, -0.1]), t_final=3.0, solver=pp.Solver(n_out=61))
 
 
 @pytest.fixture

@@ -408,7 +408,7 @@ def test_mujoco_builds_the_mended_document():
     lqr = pp.LQR(robot, [math.pi, 0.0])
     q0 = [math.pi - 0.1, 0.0]
     runs = [
-        pp.simulate(lqr, q0, t_final=1.0, control_period=1e-3, engine=engine)
+        pp.simulate(lqr, q0, t_final=1.0, feedback=pp.Feedback(control_period=1e-3), engine=engine)
         for engine in ("mujoco", "pinocchio")
     ]
     assert all(tr.status == "success" for tr in runs)

@@ -240,9 +240,7 @@ def test_engine_samples_are_solve_ivps_t_eval_samples(incline, monkeypatch, n_ou
         ctrl,
         t_final=10.0,
         setpoints=[(5.0, [-0.3])],
-        n_out=n_out,
-        rtol=1e-9,
-        atol=1e-11,
+        solver=pp.Solver(n_out=n_out, rtol=1e-9, atol=1e-11),
     )
     assert tr.success and len(seen) == 2
     n = incline.n
@@ -263,7 +261,7 @@ def test_a_stopped_run_keeps_the_samples_up_to_the_stop(incline, monkeypatch):
     with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
         ctrl = pp.PIDPBC(incline, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
     tr, seen = _captured_segments(
-        monkeypatch, ctrl, False, t_final=20.0, n_out=4001, max_state_norm=1e3
+        monkeypatch, ctrl, False, t_final=20.0, solver=pp.Solver(n_out=4001, max_state_norm=1e3)
     )
     assert tr.status == "diverged", tr.message
     ((t0, t1, t_out, rows, ref),) = seen
@@ -280,9 +278,11 @@ def test_a_run_out_of_steps_keeps_the_samples_of_its_held_steps(incline):
     """The step budget ends the run between two flushes: the samples of the steps held
     until then are written, the same as those of the run that goes on."""
     ctrl = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
-    kw = {"t_final": 10.0, "n_out": 4001, "rtol": 1e-9, "atol": 1e-11}
+    kw = {"t_final": 10.0, "solver": pp.Solver(n_out=4001, rtol=1e-9, atol=1e-11)}
     full = pp.simulate(ctrl, Q0, **kw)
-    short = pp.simulate(ctrl, Q0, max_steps=70, **kw)  # more steps than one buffer holds
+    short = pp.simulate(
+        ctrl, Q0, solver=pp.Solver(max_steps=70), **kw
+    )  # more steps than one buffer holds
     assert full.success and short.status == "integration_failed", short.message
     inner = slice(1, len(short) - 1)  # the samples strictly inside, before the last one
     assert len(short) > 100

@@ -146,7 +146,7 @@ def test_certificate_does_not_lie(which, region, t_final, request):
     Q0, V0 = roa.sample(6, seed=7)
     for q0, v0 in zip(Q0, V0, strict=True):
         assert roa.contains(q0, v0)
-        tr = pp.simulate(ctrl, q0, v0, t_final=t_final, n_out=201)
+        tr = pp.simulate(ctrl, q0, v0, t_final=t_final, solver=pp.Solver(n_out=201))
         assert tr.success, (which, q0, v0, tr.message)
         err = np.abs(tr.final_error()).max()
         assert err <= TOL_CONVERGED, (which, q0, v0, err)

@@ -22,12 +22,12 @@ pd = pytest.importorskip("pandas")
 @pytest.fixture(scope="module")
 def traj(paper: pp.PIDPBC) -> pp.Trajectory:
     """The Sec. 6.2 run (with its set-point change) on 41 samples."""
-    return pp.SEC_6_2.simulate(paper, n_out=41)
+    return pp.SEC_6_2.simulate(paper, solver=pp.Solver(n_out=41))
 
 
 @pytest.fixture(scope="module")
 def lqr_traj(lqr: pp.LQR) -> pp.Trajectory:
-    return pp.simulate(lqr, np.array([0.2, -0.1]), t_final=2.0, n_out=21)
+    return pp.simulate(lqr, np.array([0.2, -0.1]), t_final=2.0, solver=pp.Solver(n_out=21))
 
 
 def test_default_table_is_q_v_tau_z1_indexed_by_time(traj):
@@ -66,7 +66,7 @@ def test_all_signals_match_the_csv_columns(traj):
 
 
 def test_lazy_signals_are_evaluated_only_on_request(paper):
-    traj = pp.SEC_6_2.simulate(paper, n_out=11)
+    traj = pp.SEC_6_2.simulate(paper, solver=pp.Solver(n_out=11))
     assert traj.diagnostics_pending
     df = traj.to_pandas(["q", "v"])
     assert list(df.columns) == ["q[pendulum]", "q[cart]", "v[pendulum]", "v[cart]"]

@@ -58,7 +58,7 @@ def test_brents_rtol_is_at_least_scipys_minimum():
 def test_a_diverging_sampled_run_ends_diverged(unstable):
     """The crossing of max_state_norm is located inside the fixed step (Brent's method on
     the partial RK4 step): the last sample sits on the bound."""
-    tr = pp.simulate(unstable, Q0_SPRING, t_final=15.0, control_period=0.01)
+    tr = pp.simulate(unstable, Q0_SPRING, t_final=15.0, feedback=pp.Feedback(control_period=0.01))
     assert tr.status == "diverged", tr.message
     assert "max(|q|, |v|) reached 10000" in tr.message
     assert tr.t[-1] < 15.0
@@ -70,7 +70,13 @@ def test_a_diverging_sampled_run_ends_diverged(unstable):
 def test_a_regulated_sampled_run_stops_at_a_low_bound(cart_ctrl):
     """The Sec. 6.2 loop at 1 ms with max_state_norm = 0.7 (the cart's speed passes it):
     "diverged" at the crossing, not a ValueError."""
-    tr = pp.simulate(cart_ctrl, Q0_CART, t_final=2.0, control_period=1e-3, max_state_norm=0.7)
+    tr = pp.simulate(
+        cart_ctrl,
+        Q0_CART,
+        t_final=2.0,
+        solver=pp.Solver(max_state_norm=0.7),
+        feedback=pp.Feedback(control_period=1e-3),
+    )
     assert tr.status == "diverged", tr.message
     assert max(np.abs(tr.q[-1]).max(), np.abs(tr.v[-1]).max()) == pytest.approx(0.7, rel=1e-9)
 
@@ -80,7 +86,7 @@ def test_a_batch_row_records_diverged(unstable):
         unstable,
         np.array([Q0_SPRING, 0.5 * Q0_SPRING]),
         t_final=15.0,
-        control_period=0.01,
+        feedback=pp.Feedback(control_period=0.01),
         n_jobs=1,
     )
     assert runs.status == ("diverged", "diverged"), runs.message
@@ -150,9 +156,11 @@ def test_times_that_overflow_are_refused(cart_ctrl):
         pp.simulate(cart_ctrl, Q0_CART, t_final=1e300)
     # t_final / control_period beyond the tick count (an existing bound, named)
     with pytest.raises(ConfigurationError, match=r"control_period = 1e-06 s is too small"):
-        pp.simulate(cart_ctrl, Q0_CART, t_final=1e8, control_period=1e-6)
+        pp.simulate(cart_ctrl, Q0_CART, t_final=1e8, feedback=pp.Feedback(control_period=1e-6))
     # at the bound: accepted (and stopped at once by a small budget)
-    tr = pp.simulate(cart_ctrl, Q0_CART, t_final=MAX_T_FINAL, max_steps=5, n_out=2)
+    tr = pp.simulate(
+        cart_ctrl, Q0_CART, t_final=MAX_T_FINAL, solver=pp.Solver(max_steps=5, n_out=2)
+    )
     assert tr.status == "integration_failed" and "max_steps = 5" in tr.message
 
 
@@ -162,12 +170,24 @@ def test_a_sampled_run_over_its_step_budget_is_refused_up_front(cart_ctrl):
     assert fixed_steps(2.0, 1e-3, math.inf) == 2000
     assert fixed_steps(2.0 + 3.3e-4, 4e-3, math.inf) == 500 * 4 + 1
     with pytest.raises(ConfigurationError, match=r"needs 2000 fixed RK4 steps .* max_steps = 1999"):
-        pp.simulate(cart_ctrl, Q0_CART, t_final=2.0, control_period=1e-3, max_steps=1999)
-    tr = pp.simulate(cart_ctrl, Q0_CART, t_final=2.0, control_period=1e-3, max_steps=2000)
+        pp.simulate(
+            cart_ctrl,
+            Q0_CART,
+            t_final=2.0,
+            solver=pp.Solver(max_steps=1999),
+            feedback=pp.Feedback(control_period=1e-3),
+        )
+    tr = pp.simulate(
+        cart_ctrl,
+        Q0_CART,
+        t_final=2.0,
+        solver=pp.Solver(max_steps=2000),
+        feedback=pp.Feedback(control_period=1e-3),
+    )
     assert tr.status == "success", tr.message
     # the default budget (10**6 steps) refuses 2000 s at 1 ms instead of running 10**6 steps
     with pytest.raises(ConfigurationError, match=r"needs 2000000 fixed RK4 steps"):
-        pp.simulate(cart_ctrl, Q0_CART, t_final=2000.0, control_period=1e-3)
+        pp.simulate(cart_ctrl, Q0_CART, t_final=2000.0, feedback=pp.Feedback(control_period=1e-3))
 
 
 # ---------------------------------------------------------------------------- budgets
@@ -193,7 +213,7 @@ def test_a_stiff_loop_that_cannot_meet_its_budget_says_so(cart_ctrl):
 def test_the_pace_check_leaves_an_ordinary_run_alone(cart_ctrl):
     """The Sec. 6.2 loop over 20 s with steps of at most 2 ms: 10**4 steps, ten pace checks
     (each projects at most 10**4 steps, far within the budget), and it reaches t_final."""
-    tr = pp.simulate(cart_ctrl, Q0_CART, t_final=20.0, max_step=2e-3, n_out=11)
+    tr = pp.simulate(cart_ctrl, Q0_CART, t_final=20.0, solver=pp.Solver(max_step=2e-3, n_out=11))
     assert tr.status == "success", tr.message
     assert tr.nfev >= 12 * 5 * continuous.PACE_STEPS  # DOP853: 12 evaluations a step
 

@@ -80,7 +80,9 @@ def test_operating_range_is_what_the_checks_support(robot):
     other = ctrl.check_gains(samples=256, domain={"pendulum": (-0.35, 0.87)})
     assert other["A5"].holds and other["A5"].residual < report["A5"].residual / 2
     for cancel in (False, True):
-        traj = SEC_6_2.simulate(SEC_6_2.controller(robot, cancel_potential=cancel), n_out=401)
+        traj = SEC_6_2.simulate(
+            SEC_6_2.controller(robot, cancel_potential=cancel), solver=pp.Solver(n_out=401)
+        )
         assert traj.success, traj.message
         assert lo < traj.q[:, 0].min() and traj.q[:, 0].max() < hi, cancel
         assert np.abs(traj.final_error()).max() < TOL_FINAL
@@ -88,9 +90,13 @@ def test_operating_range_is_what_the_checks_support(robot):
 
 def test_simulate_is_the_plain_call(robot):
     ctrl = SEC_6_2.controller(robot, cancel_potential=False)
-    a = SEC_6_2.simulate(ctrl, n_out=51)
+    a = SEC_6_2.simulate(ctrl, solver=pp.Solver(n_out=51))
     b = pp.simulate(
-        ctrl, [math.radians(20.0), -0.6], t_final=10.0, setpoints=[(5.0, [0.0, -0.3])], n_out=51
+        ctrl,
+        [math.radians(20.0), -0.6],
+        t_final=10.0,
+        setpoints=[(5.0, [0.0, -0.3])],
+        solver=pp.Solver(n_out=51),
     )
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.tau, b.tau)

@@ -21,7 +21,11 @@ from pidpbc_pin.errors import ConfigurationError
 
 DOMAIN = {"pendulum": (-0.5, 0.5), "cart": (-1.0, 1.0)}
 #: A sampled-data run with sensor noise: what ``seed`` drives in ``simulate``.
-NOISY = {"t_final": 0.3, "control_period": 0.01, "measurement_noise": 1e-3, "n_out": 7}
+NOISY = {
+    "t_final": 0.3,
+    "solver": pp.Solver(n_out=7),
+    "feedback": pp.Feedback(control_period=0.01, measurement_noise=1e-3),
+}
 
 
 @pytest.fixture(scope="module")
@@ -172,7 +176,7 @@ def test_basin_map_passes_a_generator_seed_to_every_run(ctrl):
 
 
 def _noise() -> dict:
-    return {"control_period": 0.01, "measurement_noise": 1e-3}
+    return {"feedback": pp.Feedback(control_period=0.01, measurement_noise=1e-3)}
 
 
 def test_scenarios_store_the_int_a_generator_stands_for():

@@ -82,11 +82,11 @@ def _run(name, case):
         derivative="filtered" if case == "filtered" else "exact",
     )
     kw = {
-        "sampled": {"control_period": 2e-3},
-        "static": {"form": "static"},
+        "sampled": {"feedback": pp.Feedback(control_period=2e-3)},
+        "static": {"feedback": pp.Feedback(form="static")},
         "limited plant": {
             "torque_limits": np.full(robot.m, LIMIT),
-            "disturbance": np.full(robot.m, DISTURBANCE),
+            "physics": pp.Physics(disturbance=np.full(robot.m, DISTURBANCE)),
         },
     }.get(case, {})
     q0 = q_star.copy()
@@ -98,7 +98,14 @@ def _run(name, case):
     t_final = 0.1 if case == "filtered" else 0.4
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # joint limits, gain warnings: not the point here
-        tr = pp.simulate(ctrl, q0, t_final=t_final, n_out=21, setpoints=[(t_final / 2, q2)], **kw)
+        tr = pp.simulate(
+            ctrl,
+            q0,
+            t_final=t_final,
+            solver=pp.Solver(n_out=21),
+            setpoints=[(t_final / 2, q2)],
+            **kw,
+        )
     return robot, tr, kw
 
 
@@ -207,7 +214,7 @@ def test_the_recorded_torque_is_the_law_of_the_run():
     """The batch evaluates the law of the run: tau against ctrl.torque at every sample."""
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
-    tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, n_out=51)
+    tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, solver=pp.Solver(n_out=51))
     expected = np.array([ctrl.torque(q, v, z) for q, v, z in zip(tr.q, tr.v, tr.z1, strict=True)])
     assert np.abs(tr.tau - expected).max() <= TOL_ORACLE * np.abs(expected).max()
 
@@ -242,7 +249,9 @@ def _read(tr, *names):
 def test_one_pass_of_pinocchio_calls_a_sample_and_none_for_signals_not_read(monkeypatch):
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2), cancel_potential=False)
-    tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=2.0, n_out=101, setpoints=[(1.0, [-0.3])])
+    tr = pp.simulate(
+        ctrl, pp.SEC_6_2.q0, t_final=2.0, solver=pp.Solver(n_out=101), setpoints=[(1.0, [-0.3])]
+    )
     N = len(tr)
     counter = _Counter(monkeypatch)
     _read(tr, "K", "y_d", "det_K")  # M and grad V only
@@ -261,7 +270,9 @@ def test_one_pass_of_pinocchio_calls_a_sample_and_none_for_signals_not_read(monk
 def test_reading_tau_alone_computes_no_energy(monkeypatch):
     robot = pp.load_model("overhead_crane")
     ctrl = pp.PIDPBC(robot, GAINS["overhead_crane"], np.zeros(4))
-    tr = pp.simulate(ctrl, np.array([0.3, -0.2, -0.5, 0.4]), t_final=1.0, n_out=31)
+    tr = pp.simulate(
+        ctrl, np.array([0.3, -0.2, -0.5, 0.4]), t_final=1.0, solver=pp.Solver(n_out=31)
+    )
     counter = _Counter(monkeypatch)
     _read(tr, "tau")
     N = len(tr)
@@ -289,8 +300,8 @@ class _Delegate:
 def test_a_controller_with_diagnostics_only_gets_the_same_signals():
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
-    a = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, n_out=21)
-    b = pp.simulate(_Delegate(ctrl), pp.SEC_6_2.q0, t_final=1.0, n_out=21)
+    a = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=1.0, solver=pp.Solver(n_out=21))
+    b = pp.simulate(_Delegate(ctrl), pp.SEC_6_2.q0, t_final=1.0, solver=pp.Solver(n_out=21))
     # the same motion: PIDPBC's fused field takes qdd from the LU factors of M, the
     # delegate's loop from pin.aba (the two agree to rounding, ~1e-15 a step)
     assert a.nfev == b.nfev
@@ -349,7 +360,9 @@ def test_signals_read_together_are_kept_and_cost_no_second_evaluation(monkeypatc
     them afterwards makes no Pinocchio call."""
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, pp.SEC_6_2.gains, np.zeros(2))
-    tr = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=2.0, n_out=101, setpoints=[(1.0, [-0.3])])
+    tr = pp.simulate(
+        ctrl, pp.SEC_6_2.q0, t_final=2.0, solver=pp.Solver(n_out=101), setpoints=[(1.0, [-0.3])]
+    )
     counter = _Counter(monkeypatch)
     _read(tr, "y_d")
     assert {"y_d", "K", "det_K"} <= set(tr.__dict__) and "H_d" not in tr.__dict__
@@ -359,7 +372,9 @@ def test_signals_read_together_are_kept_and_cost_no_second_evaluation(monkeypatc
     _read(tr, "K", "det_K", "U", "z1")
     assert counter.take() == dict.fromkeys(_Counter.NAMES, 0)
     # and the same values as read one by one on a fresh run
-    fresh = pp.simulate(ctrl, pp.SEC_6_2.q0, t_final=2.0, n_out=101, setpoints=[(1.0, [-0.3])])
+    fresh = pp.simulate(
+        ctrl, pp.SEC_6_2.q0, t_final=2.0, solver=pp.Solver(n_out=101), setpoints=[(1.0, [-0.3])]
+    )
     for name in ("U", "det_K", "z1", "K", "y_d", "H_d"):
         np.testing.assert_array_equal(getattr(fresh, name), getattr(tr, name), err_msg=name)
 

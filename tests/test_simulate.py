@@ -38,7 +38,7 @@ TOL_HD_INTEGRATED = 1e-10
 @pytest.fixture(scope="module")
 def run_change(ctrl):
     """3 s run with q_a* changing from 0 to -0.3 m at t = 1.5 s (Sec. 6.2 compressed)."""
-    return pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], n_out=61)
+    return pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], solver=pp.Solver(n_out=61))
 
 
 def _v_n(q_u: float) -> float:
@@ -80,7 +80,14 @@ def test_setpoint_change_applies_the_jump_in_the_run(ctrl, run_change):
 
 
 def test_integrator_and_static_forms_give_the_same_trajectory(ctrl, run_change):
-    static = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], n_out=61, form="static")
+    static = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=3.0,
+        setpoints=[(1.5, [-0.3])],
+        solver=pp.Solver(n_out=61),
+        feedback=pp.Feedback(form="static"),
+    )
     assert static.success and static.form == "static"
     np.testing.assert_array_equal(static.t, run_change.t)
     err = np.abs(static.q - run_change.q).max()
@@ -93,17 +100,25 @@ def test_without_the_jump_the_old_equilibrium_stays(ctrl):
     not the integrator, sets the equilibrium; the jump (default z1(0)) does move it."""
     c_new = ctrl.with_setpoint(np.array([0.0, -0.3]))
     rest = np.zeros(2)
-    stay = pp.simulate(c_new, rest, t_final=2.0, z1_0=ctrl.initial_integrator(rest), n_out=21)
+    stay = pp.simulate(
+        c_new,
+        rest,
+        t_final=2.0,
+        solver=pp.Solver(n_out=21),
+        feedback=pp.Feedback(z1_0=ctrl.initial_integrator(rest)),
+    )
     assert stay.success
     # only round-off moves it (the torque is the constant gravity compensation, u = 0)
     assert np.abs(stay.q).max() <= 1e-10 and np.abs(stay.u).max() <= 1e-9
-    move = pp.simulate(c_new, rest, t_final=5.0, n_out=51)
+    move = pp.simulate(c_new, rest, t_final=5.0, solver=pp.Solver(n_out=51))
     np.testing.assert_allclose(move.z1[0], ctrl.integrator_jump(np.array([0.0, -0.3])))
     assert abs(move.q[-1, 1] + 0.3) <= 5e-3, move.q[-1]
 
 
 def test_setpoint_as_full_vector_equals_actuated_part(ctrl, run_change):
-    full = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [0.0, -0.3])], n_out=61)
+    full = pp.simulate(
+        ctrl, Q0, t_final=3.0, setpoints=[(1.5, [0.0, -0.3])], solver=pp.Solver(n_out=61)
+    )
     np.testing.assert_array_equal(full.q, run_change.q)
 
 
@@ -113,11 +128,18 @@ def test_sampled_data_converges_to_the_continuous_loop(ctrl):
     """Zero-order hold of tau over T: the deviation from the continuous closed loop halves
     with T (first order) and vanishes as T -> 0."""
     t_eval = np.linspace(0.0, 3.0, 31)
-    ref = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], t_eval=t_eval)
+    ref = pp.simulate(
+        ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], solver=pp.Solver(t_eval=t_eval)
+    )
     errs = []
     for T in (4e-3, 2e-3, 1e-3):
         tr = pp.simulate(
-            ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], t_eval=t_eval, control_period=T
+            ctrl,
+            Q0,
+            t_final=3.0,
+            setpoints=[(1.5, [-0.3])],
+            solver=pp.Solver(t_eval=t_eval),
+            feedback=pp.Feedback(control_period=T),
         )
         assert tr.success, tr.message
         assert tr.control_period == T
@@ -135,7 +157,7 @@ def test_sampled_data_converges_for_static_form_and_filter(robot, case):
     z2 of eq. appdif by Tustin's rule: both converge to their continuous loops as O(T)."""
     if case == "static form":
         c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
-        q0, t_final, kw = Q0, 1.5, {"form": "static"}
+        q0, t_final, kw = Q0, 1.5, {"feedback": pp.Feedback(form="static")}
     else:
         crane = pp.load_model("overhead_crane")
         c = pp.PIDPBC(
@@ -143,10 +165,17 @@ def test_sampled_data_converges_for_static_form_and_filter(robot, case):
         )
         q0, t_final, kw = np.array([0.3, -0.2, -0.5, 0.4]), 2.0, {}
     t_eval = np.linspace(0.0, t_final, 16)
-    ref = pp.simulate(c, q0, t_final=t_final, t_eval=t_eval, **kw)
+    ref = pp.simulate(c, q0, t_final=t_final, solver=pp.Solver(t_eval=t_eval), **kw)
     errs = []
     for T in (2e-3, 1e-3):
-        tr = pp.simulate(c, q0, t_final=t_final, t_eval=t_eval, control_period=T, **kw)
+        tr = pp.simulate(
+            c,
+            q0,
+            t_final=t_final,
+            solver=pp.Solver(t_eval=t_eval),
+            feedback=pp.Feedback(control_period=T),
+            **kw,
+        )
         assert tr.success, tr.message
         errs.append(float(np.abs(tr.q - ref.q).max()))
     assert 0.4 <= errs[1] / errs[0] <= 0.6, (case, errs)
@@ -156,7 +185,13 @@ def test_sampled_data_converges_for_static_form_and_filter(robot, case):
 def test_sampled_data_holds_the_torque_between_ticks(ctrl):
     T = 0.05
     t_eval = np.arange(0.0, 1.0 + 1e-12, 0.01)
-    tr = pp.simulate(ctrl, Q0, t_final=1.0, t_eval=t_eval, control_period=T)
+    tr = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=1.0,
+        solver=pp.Solver(t_eval=t_eval),
+        feedback=pp.Feedback(control_period=T),
+    )
     assert tr.success
     tick = np.floor(tr.t / T + 1e-9).astype(int)
     for k in np.unique(tick[:-1]):
@@ -176,20 +211,20 @@ def test_det_K_crossing_zero_stops_as_singular_gain(robot):
     with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):  # deliberately bad gains
         c = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=16.0), np.zeros(2))
     assert c.det_gain(Q0) < 0 < c.det_gain(np.zeros(2))
-    tr = pp.simulate(c, Q0, t_final=5.0, n_out=101)
+    tr = pp.simulate(c, Q0, t_final=5.0, solver=pp.Solver(n_out=101))
     assert tr.status == "singular_gain" and not tr.success
     assert _TIME.search(tr.message) and "det K" in tr.message, tr.message
     assert tr.t_end < 5.0
     assert abs(abs(tr.det_K[-1] / tr.det_K[0]) - 1e-3) <= 1e-6, tr.det_K[-1]
     assert np.all(np.isfinite(tr.q)) and np.all(np.isfinite(tr.tau))
     # a higher threshold stops earlier
-    early = pp.simulate(c, Q0, t_final=5.0, n_out=101, det_threshold=0.5)
+    early = pp.simulate(c, Q0, t_final=5.0, solver=pp.Solver(n_out=101, det_threshold=0.5))
     assert early.status == "singular_gain" and early.t_end < tr.t_end
     # Without the event the run goes through det K = 0, where the outcome depends on the
     # last bits of the arithmetic (BLAS kernels differ between CPUs): the controller's own
     # singularity check, the state bound or the step budget stops it. What is guaranteed:
     # it stops early, at or after the event's stop, with a named status and finite records.
-    bare = pp.simulate(c, Q0, t_final=5.0, n_out=101, det_threshold=0.0)
+    bare = pp.simulate(c, Q0, t_final=5.0, solver=pp.Solver(n_out=101, det_threshold=0.0))
     assert bare.status in ("singular_gain", "diverged", "integration_failed"), bare.message
     assert not bare.success and not bare.converged
     assert tr.t_end <= bare.t_end < 5.0
@@ -197,7 +232,7 @@ def test_det_K_crossing_zero_stops_as_singular_gain(robot):
 
 
 def test_nominal_gains_do_not_stop(ctrl):
-    tr = pp.simulate(ctrl, Q0, t_final=1.0, n_out=11)
+    tr = pp.simulate(ctrl, Q0, t_final=1.0, solver=pp.Solver(n_out=11))
     assert tr.status == "success" and tr.message.startswith("reached t_final")
 
 
@@ -205,7 +240,7 @@ def test_runaway_stops_as_diverged(robot):
     """k_a = -50 spins the pendulum up: the run stops when |v| reaches the bound."""
     with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
         c = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
-    tr = pp.simulate(c, Q0, t_final=20.0, n_out=101, max_state_norm=1e3)
+    tr = pp.simulate(c, Q0, t_final=20.0, solver=pp.Solver(n_out=101, max_state_norm=1e3))
     assert tr.status == "diverged", tr.message
     assert _TIME.search(tr.message) and "1000" in tr.message
     peak = max(np.abs(tr.q[-1]).max(), np.abs(tr.v[-1]).max())
@@ -215,7 +250,9 @@ def test_runaway_stops_as_diverged(robot):
 def test_step_budget_stops_as_integration_failed(robot):
     with pytest.warns(pp.GainWarning, match=r"q\* is not stabilised"):
         c = pp.PIDPBC(robot, PAPER_GAINS.replace(ka=-50.0), np.zeros(2))
-    tr = pp.simulate(c, Q0, t_final=20.0, n_out=101, max_state_norm=np.inf, max_steps=300)
+    tr = pp.simulate(
+        c, Q0, t_final=20.0, solver=pp.Solver(n_out=101, max_state_norm=np.inf, max_steps=300)
+    )
     assert tr.status == "integration_failed", tr.message
     assert "max_steps = 300" in tr.message and _TIME.search(tr.message)
 
@@ -239,7 +276,7 @@ class _NaNController(pp.PIDPBC):
 
 def test_unresolvable_force_stops_as_integration_failed(robot):
     c = _WallController(robot, PAPER_GAINS, np.zeros(2))
-    tr = pp.simulate(c, Q0, t_final=3.0, n_out=61)
+    tr = pp.simulate(c, Q0, t_final=3.0, solver=pp.Solver(n_out=61))
     assert tr.status == "integration_failed", tr.message
     assert "step size" in tr.message and _TIME.search(tr.message)
     assert tr.q[-1, 1] <= -0.5 and abs(tr.q[-1, 1] + 0.5) <= 1e-6, tr.q[-1]
@@ -247,7 +284,7 @@ def test_unresolvable_force_stops_as_integration_failed(robot):
 
 def test_nan_torque_stops_as_nan_with_a_clean_trajectory(robot):
     c = _NaNController(robot, PAPER_GAINS, np.zeros(2))
-    tr = pp.simulate(c, Q0, t_final=3.0, n_out=61)
+    tr = pp.simulate(c, Q0, t_final=3.0, solver=pp.Solver(n_out=61))
     assert tr.status == "nan", tr.message
     assert "torque" in tr.message and _TIME.search(tr.message)
     assert tr.t_end < 3.0
@@ -258,7 +295,7 @@ def test_nan_torque_stops_as_nan_with_a_clean_trajectory(robot):
 
 def test_nan_at_the_initial_state(robot):
     c = _NaNController(robot, PAPER_GAINS, np.zeros(2))
-    tr = pp.simulate(c, np.array([0.2, -0.4]), t_final=1.0, n_out=11)
+    tr = pp.simulate(c, np.array([0.2, -0.4]), t_final=1.0, solver=pp.Solver(n_out=11))
     assert tr.status == "nan" and "t = 0 s" in tr.message, tr.message
 
 
@@ -315,7 +352,13 @@ def test_singular_control_law_at_q0_raises(robot):
 
 def test_progress_is_reported(ctrl):
     seen = []
-    pp.simulate(ctrl, Q0, t_final=2.0, n_out=11, progress=lambda t, tf: seen.append((t, tf)))
+    pp.simulate(
+        ctrl,
+        Q0,
+        t_final=2.0,
+        solver=pp.Solver(n_out=11),
+        progress=lambda t, tf: seen.append((t, tf)),
+    )
     ts = [t for t, _ in seen]
     assert len(seen) >= 5 and all(tf == 2.0 for _, tf in seen)
     assert ts == sorted(ts) and ts[-1] >= 0.98 * 2.0
@@ -404,7 +447,9 @@ def test_segments_and_sample(ctrl, run_change):
     # Hermite interpolation of q (with v as its derivative) against a run that samples the
     # midpoints exactly: far better than linear interpolation of the same samples
     t_mid = (tr.t[1:20] + tr.t[2:21]) / 2
-    exact = pp.simulate(ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], t_eval=t_mid)
+    exact = pp.simulate(
+        ctrl, Q0, t_final=3.0, setpoints=[(1.5, [-0.3])], solver=pp.Solver(t_eval=t_mid)
+    )
     ex = exact.sample(t_mid)
     err = np.abs(tr.sample(t_mid).q - ex.q).max()
     lin = np.column_stack([np.interp(t_mid, tr.t[:31], tr.q[:31, j]) for j in range(2)])
@@ -518,13 +563,15 @@ def test_filtered_derivative_approaches_the_exact_law():
     crane = pp.load_model("overhead_crane")
     q0 = np.array([0.3, -0.2, -0.5, 0.4])
     t_eval = np.linspace(0.0, 5.0, 51)
-    exact = pp.simulate(pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), q0, t_final=5.0, t_eval=t_eval)
+    exact = pp.simulate(
+        pp.PIDPBC(crane, CRANE_GAINS, np.zeros(4)), q0, t_final=5.0, solver=pp.Solver(t_eval=t_eval)
+    )
     errs = []
     for a in (30.0, 100.0, 300.0):
         c = pp.PIDPBC(
             crane, CRANE_GAINS, np.zeros(4), derivative="filtered", derivative_filter=(a, a)
         )
-        tr = pp.simulate(c, q0, t_final=5.0, t_eval=t_eval)
+        tr = pp.simulate(c, q0, t_final=5.0, solver=pp.Solver(t_eval=t_eval))
         assert tr.success, tr.message
         assert tr.z2 is not None and tr.z2.shape == (len(tr), 2)
         np.testing.assert_allclose(tr.z2[0], c.y_d(q0, np.zeros(4)))

@@ -28,7 +28,7 @@ def robot():
 @pytest.fixture(scope="module")
 def ctrl(robot):
     c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2), cancel_potential=False)
-    pp.simulate(c, [0.2, -0.6], t_final=0.05, n_out=2)  # builds the law
+    pp.simulate(c, [0.2, -0.6], t_final=0.05, solver=pp.Solver(n_out=2))  # builds the law
     return c
 
 
@@ -68,7 +68,7 @@ def test_where_the_law_does_not_apply_det_gain_answers(robot, ctrl):
     assert ctrl.stop_margin([0.1, 0.0], [0.0, 0.0], [0.0]) == ctrl.det_gain([0.1, 0.0])
     # the static form's law is the generic control(): det_gain
     static = ctrl.with_form("static")
-    pp.simulate(static, [0.2, -0.6], t_final=0.05, n_out=2)
+    pp.simulate(static, [0.2, -0.6], t_final=0.05, solver=pp.Solver(n_out=2))
     assert static._stop_margin_from_law(np.array([0.1, 0.0]), np.zeros(2), np.zeros(0)) is None
     # a fresh controller (no law built yet)
     fresh = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2), cancel_potential=False)
@@ -81,12 +81,12 @@ def test_singular_stops_where_det_K_is_the_threshold(robot):
     c = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=5.0), np.zeros(2), cancel_potential=False)
     c_ref = pp.PIDPBC(robot, PAPER_GAINS.replace(ke=5.0), np.zeros(2), cancel_potential=False)
     for q0 in ([0.6, 0.5], [-0.35, -1.0], [0.87, 1.0]):
-        tr = pp.simulate(c, q0, t_final=3.0, n_out=2)
+        tr = pp.simulate(c, q0, t_final=3.0, solver=pp.Solver(n_out=2))
         assert tr.status == "singular_gain", tr.message
         ratio = abs(tr.det_K[-1] / tr.det_K[0])
         assert abs(ratio - 1e-3) <= 1e-9, (q0, ratio)
         # located with NumPy's det K instead: the same stop to rounding
         c_ref.__dict__["_stop_margin_from_law"] = lambda q, v, xi: None
-        ref = pp.simulate(c_ref, q0, t_final=3.0, n_out=2)
+        ref = pp.simulate(c_ref, q0, t_final=3.0, solver=pp.Solver(n_out=2))
         assert ref.status == tr.status and ref.nfev == tr.nfev
         assert abs(ref.t_end - tr.t_end) <= 1e-12 * max(1.0, tr.t_end), (ref.t_end, tr.t_end)

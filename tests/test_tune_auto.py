@@ -38,7 +38,7 @@ def _converges(res, limit=None):
     Q0, V0 = res.region.sample(RUNS, seed=1)
     for q0, v0 in zip(Q0, V0, strict=True):
         kw = {} if limit is None else {"torque_limits": "urdf"}
-        tr = pp.simulate(ctrl, q0, v0, t_final=t_final, n_out=201, **kw)
+        tr = pp.simulate(ctrl, q0, v0, t_final=t_final, solver=pp.Solver(n_out=201), **kw)
         name = ctrl.robot.name
         assert tr.success, (name, q0, v0, tr.message)
         err = np.abs(tr.q - ctrl.q_star).max(axis=1)

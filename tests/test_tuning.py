@@ -103,7 +103,7 @@ def test_every_bundled_model_is_tuned_and_converges_from_its_region(name):
     t_final = min(60.0, 30.0 / res.decay_rate)
     Q0, V0 = res.region.sample(3, seed=1)
     for q0, v0 in zip(Q0, V0, strict=True):
-        tr = pp.simulate(res.controller, q0, v0, t_final=t_final, n_out=101)
+        tr = pp.simulate(res.controller, q0, v0, t_final=t_final, solver=pp.Solver(n_out=101))
         assert tr.success, (name, q0, v0, tr.message)
         assert np.abs(tr.final_error()).max() <= TOL_CONVERGED, (name, q0, tr.final_error())
 
@@ -215,7 +215,7 @@ def test_nominal_run_is_the_stated_run(sec62):
     assert np.allclose(t, t[0], rtol=1e-9) and 0.0 < t[0] <= 0.5
     assert sec62.region.contains(q0)
     assert not sec62.region.contains(ctrl.q_star + 2.0 * (t[0] + 1e-6) * d)
-    tr = pp.simulate(ctrl, q0, t_final=10.0, n_out=401, rtol=1e-8, atol=1e-10)
+    tr = pp.simulate(ctrl, q0, t_final=10.0, solver=pp.Solver(n_out=401, rtol=1e-8, atol=1e-10))
     np.testing.assert_allclose(sec62.nominal.peak_torque, np.abs(tr.tau).max(axis=0), rtol=1e-12)
     again = pp.nominal_run(ctrl, domain=SEC62_DOMAIN, region=sec62.region)
     np.testing.assert_array_equal(again.peak_torque, sec62.nominal.peak_torque)

@@ -34,9 +34,9 @@ import numpy as np
 from .. import validation
 from .._lazy import LazyModule
 from ..batch import simulate_many
-from ..simulation.options import given, set_field
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
+from ..simulation.options import given, set_field
 from ._types import GridLike
 
 #: the plots, for the deprecated :meth:`BasinMap.plot` only (removed next release): loaded

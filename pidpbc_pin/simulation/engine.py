@@ -125,8 +125,8 @@ def simulate(
     each; the trajectory then coincides with the static feedback ``form="static"``, where
     :math:`z_1` is replaced by eq. (24) [z11] with the :math:`\\kappa` of the set point in force.
 
-    **Sampled data.** With ``feedback=Feedback(control_period=T)`` the controller runs at the instants
-    :math:`t_k = kT` only: it measures :math:`(q, \\dot q)(t_k)`, updates its integrator by
+    **Sampled data.** With ``feedback=Feedback(control_period=T)`` the controller runs at the
+    instants :math:`t_k = kT` only: it measures :math:`(q, \\dot q)(t_k)`, updates its integrator by
     the trapezoidal (Tustin) rule :math:`z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} +
     y_{d,k})` (and the filter of eq. (17) [appdif] by its Tustin discretisation), and holds
     :math:`\\tau_k` constant until :math:`t_{k+1}` (zero-order hold), as a digital controller

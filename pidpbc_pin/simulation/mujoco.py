@@ -4,8 +4,8 @@
 MuJoCo (``mujoco.MjModel.from_xml_string`` with a ``<mujoco><compiler/></mujoco>`` block)
 and exposes its state in the paper's coordinate order q = (q_u, q_a).
 :func:`run_mujoco` is the engine behind ``simulate(ctrl, q0, engine="mujoco",
-feedback=Feedback(control_period=T))`` (and :func:`simulate_mujoco`, the same call with MuJoCo's defaults): it
-closes the loop with any controller of the engine's protocol
+feedback=Feedback(control_period=T))`` (and :func:`simulate_mujoco`, the same call with
+MuJoCo's defaults): it closes the loop with any controller of the engine's protocol
 (:class:`~pidpbc_pin.simulation.protocol.Controller`) as a digital controller would, with
 the Pinocchio engine's own sampled-data controller side: the torque is computed at the
 ticks :math:`t_k = kT`, held over the tick (zero-order hold), while MuJoCo integrates the

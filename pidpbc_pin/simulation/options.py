@@ -71,6 +71,7 @@ __all__ = [
     "make_options",
     "resolve",
     "set_field",
+    "warn_deprecated",
 ]
 
 #: Largest number of recorded samples.
@@ -856,22 +857,30 @@ def resolve(kw: Mapping[str, Any], stacklevel: int = 2, complete: bool = True) -
         if fields:
             moved[group] = fields
     if old:
-        news = ", ".join(
-            f"{group}=pidpbc_pin.{GROUPS[group].__name__}("
-            + ", ".join(f"{key}=..." for key in fields)
-            + ")"
-            for group, fields in moved.items()
-        )
-        warnings.warn(
-            f"simulate({', '.join(f'{key}=...' for key in old)}) is deprecated and will be "
-            f"removed in the next release: use simulate(..., {news})",
-            DeprecationWarning,
-            stacklevel=stacklevel + 1,
-        )
+        warn_deprecated(old, stacklevel + 1)
     for group, cls in GROUPS.items():
         if group in moved or (complete and out.get(group) is None):
             out[group] = cls(**moved.get(group, {}))
     return out
+
+
+def warn_deprecated(keys: Iterable[str], stacklevel: int = 2) -> None:
+    """One ``DeprecationWarning`` for the deprecated simulate() keywords ``keys``, naming
+    the group of each (``stacklevel`` counted from the caller)."""
+    keys = list(keys)
+    news = ", ".join(
+        f"{group}=pidpbc_pin.{cls.__name__}("
+        + ", ".join(f"{key}=..." for key in keys if DEPRECATED[key] == group)
+        + ")"
+        for group, cls in GROUPS.items()
+        if any(DEPRECATED[key] == group for key in keys)
+    )
+    warnings.warn(
+        f"simulate({', '.join(f'{key}=...' for key in keys)}) is deprecated and will be "
+        f"removed in the next release: use simulate(..., {news})",
+        DeprecationWarning,
+        stacklevel=stacklevel + 1,
+    )
 
 
 def given(kw: Mapping[str, Any], name: str) -> bool:
