@@ -13,6 +13,7 @@ import pickle
 
 import numpy as np
 import pytest
+from option_groups import grouped
 
 import pidpbc_pin as pp
 from pidpbc_pin.errors import ConfigurationError
@@ -218,7 +219,7 @@ def test_bad_options_name_the_argument(ctrl, kwargs, match):
     args.update(kwargs)
     q0 = args.pop("q0")
     with pytest.raises(ConfigurationError, match=match):
-        pp.simulate(ctrl, q0, **args)
+        pp.simulate(ctrl, q0, **grouped(args))  # a bad field raises as its group is made
 
 
 # ---------------------------------------------------------------------------- the plant
@@ -546,14 +547,14 @@ def test_sampled_data_fixed_step_error_is_fourth_order_and_small(ctrl):
     """T = 4 ms: the default step h = 1 ms and h/2, h/4 against h/8. The error falls as h^4
     and is far below the O(T) effect of the zero-order hold (test_simulate: ~1e-3)."""
     t_eval = np.linspace(0.0, 2.0, 21)
-    kw = {
-        "t_final": 2.0,
-        "solver": pp.Solver(t_eval=t_eval),
-        "feedback": pp.Feedback(control_period=4e-3),
-    }
-    ref = pp.simulate(ctrl, Q0, solver=pp.Solver(max_step=1.25e-4), **kw)
+    kw = {"t_final": 2.0, "feedback": pp.Feedback(control_period=4e-3)}
+    ref = pp.simulate(ctrl, Q0, solver=pp.Solver(t_eval=t_eval, max_step=1.25e-4), **kw)
     errs = [
-        float(np.abs(pp.simulate(ctrl, Q0, solver=pp.Solver(max_step=h), **kw).q - ref.q).max())
+        float(
+            np.abs(
+                pp.simulate(ctrl, Q0, solver=pp.Solver(t_eval=t_eval, max_step=h), **kw).q - ref.q
+            ).max()
+        )
         for h in (1e-3, 5e-4, 2.5e-4)
     ]
     assert errs[0] <= 1e-7, errs

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import inspect
 import math
 import warnings
 
@@ -192,9 +191,8 @@ def test_a_sampled_run_over_its_step_budget_is_refused_up_front(cart_ctrl):
 
 # ---------------------------------------------------------------------------- budgets
 def test_max_state_norm_defaults_to_a_finite_value():
-    for fn in (pp.simulate,):
-        default = inspect.signature(fn).parameters["max_state_norm"].default
-        assert math.isfinite(default) and default == 1e4
+    default = pp.Solver().max_state_norm
+    assert math.isfinite(default) and default == 1e4
 
 
 def test_a_stiff_loop_that_cannot_meet_its_budget_says_so(cart_ctrl):

@@ -13,6 +13,7 @@ import re
 
 import numpy as np
 import pytest
+from option_groups import grouped
 from scipy.optimize import brentq
 
 import pidpbc_pin as pp
@@ -157,15 +158,17 @@ def test_sampled_data_converges_for_static_form_and_filter(robot, case):
     z2 of eq. appdif by Tustin's rule: both converge to their continuous loops as O(T)."""
     if case == "static form":
         c = pp.PIDPBC(robot, PAPER_GAINS, np.zeros(2))
-        q0, t_final, kw = Q0, 1.5, {"feedback": pp.Feedback(form="static")}
+        q0, t_final, form = Q0, 1.5, "static"
     else:
         crane = pp.load_model("overhead_crane")
         c = pp.PIDPBC(
             crane, CRANE_GAINS, np.zeros(4), derivative="filtered", derivative_filter=(30.0, 30.0)
         )
-        q0, t_final, kw = np.array([0.3, -0.2, -0.5, 0.4]), 2.0, {}
+        q0, t_final, form = np.array([0.3, -0.2, -0.5, 0.4]), 2.0, None
     t_eval = np.linspace(0.0, t_final, 16)
-    ref = pp.simulate(c, q0, t_final=t_final, solver=pp.Solver(t_eval=t_eval), **kw)
+    ref = pp.simulate(
+        c, q0, t_final=t_final, solver=pp.Solver(t_eval=t_eval), feedback=pp.Feedback(form=form)
+    )
     errs = []
     for T in (2e-3, 1e-3):
         tr = pp.simulate(
@@ -173,8 +176,7 @@ def test_sampled_data_converges_for_static_form_and_filter(robot, case):
             q0,
             t_final=t_final,
             solver=pp.Solver(t_eval=t_eval),
-            feedback=pp.Feedback(control_period=T),
-            **kw,
+            feedback=pp.Feedback(control_period=T, form=form),
         )
         assert tr.success, tr.message
         errs.append(float(np.abs(tr.q - ref.q).max()))
@@ -334,7 +336,7 @@ def test_bad_inputs_raise_configuration_error(ctrl, kwargs, match):
     args.update(kwargs)
     q0 = args.pop("q0")
     with pytest.raises(ConfigurationError, match=match):
-        pp.simulate(ctrl, q0, **args)
+        pp.simulate(ctrl, q0, **grouped(args))  # a bad field raises as its group is made
 
 
 def test_unassignable_setpoint_raises_simulation_error(ctrl):
