@@ -58,7 +58,7 @@ PENDULUM = (-0.35, 0.87)
 CART = (-1.0, 1.0)
 PROJECTED_RUNS = 10_000
 #: a very short run: what a task costs beyond its runs
-TINY = {"t_final": 1e-3, "n_out": 2}
+TINY = {"t_final": 1e-3, "solver": pp.Solver(n_out=2)}
 
 
 def grid(k: int) -> np.ndarray:
@@ -180,7 +180,9 @@ def overhead(
 def sizes(ctrl: pp.PIDPBC, res: pp.BatchResult) -> None:
     shipped = batch._ship(ctrl)
     jobs = [(i, q, np.zeros(2), {}) for i, q in enumerate(grid(4))]
-    rows = batch._run_chunk(ctrl, {"t_final": 1.0, "n_out": 2}, jobs, False, {"band": 0.02})
+    rows = batch._run_chunk(
+        ctrl, {"t_final": 1.0, "solver": pp.Solver(n_out=2)}, jobs, False, {"band": 0.02}
+    )
     per_row = len(pickle.dumps(rows, protocol=pickle.HIGHEST_PROTOCOL)) / len(jobs)
     print(
         f"  on the wire: the controller {len(shipped.payload) / 1024:.1f} kB once a batch "
@@ -245,12 +247,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     robot = pp.load_model("cart_pendulum_incline")
     ctrl = pp.PIDPBC(robot, GAINS, np.zeros(2), cancel_potential=False)
     q0s, warm = grid(k), grid(k)[:: max(1, k * k // (2 * a.workers))][: 2 * a.workers]
-    common = {"t_final": a.t_final, "n_out": a.n_out, "progress": False}
+    common = {"t_final": a.t_final, "solver": pp.Solver(n_out=a.n_out), "progress": False}
     print(
         f"simulate_many on {robot.name}: {len(q0s)} runs ({k} x {k} grid), "
         f"{a.t_final:g} s each, {a.n_out} samples, {a.workers} workers"
     )
-    pp.simulate(ctrl, q0s[0], t_final=0.1, n_out=2)  # compiled kernels loaded here too
+    pp.simulate(
+        ctrl, q0s[0], t_final=0.1, solver=pp.Solver(n_out=2)
+    )  # compiled kernels loaded here too
 
     rows = [measure("serial (n_jobs=1)", lambda q: run_serial(ctrl, q, common), q0s, (0, 0), None)]
     ref = rows[0]["result"]

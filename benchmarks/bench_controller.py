@@ -73,7 +73,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     robot = SCENARIO.robot()
     ctrl = SCENARIO.controller(robot)
-    ref = pp.simulate(ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=101)
+    ref = pp.simulate(ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, solver=pp.Solver(n_out=101))
     k = 3  # a state in the transient (t = 0.3 s), not a rest point
     q, v, z1 = ref.q[k].copy(), ref.v[k].copy(), ref.z1[k].copy()
     model, data = robot.model, robot.data
@@ -125,8 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             Q0,
             t_final=T_FINAL,
             setpoints=SETPOINTS,
-            n_out=args.n_out,
-            det_threshold=det_threshold,
+            solver=pp.Solver(n_out=args.n_out, det_threshold=det_threshold),
         )
 
     # The zero-torque pendulum falls through det K = 0 (|q_u - psi| = 41 deg); the event

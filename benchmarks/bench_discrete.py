@@ -48,7 +48,9 @@ def _measure(name: str, number: int, repeats: int) -> None:
     gains, q0 = CASES[name]
     robot = pp.load_model(name)
     ctrl = pp.PIDPBC(robot, gains, np.zeros(robot.n))
-    traj = pp.simulate(ctrl, q0, t_final=0.5, control_period=DT, n_out=51)
+    traj = pp.simulate(
+        ctrl, q0, t_final=0.5, solver=pp.Solver(n_out=51), feedback=pp.Feedback(control_period=DT)
+    )
     q, v = traj.q[10].copy(), traj.v[10].copy()  # a state of the transient
     stepper = ctrl.discrete(DT)
     stepper.reset(q0)

@@ -105,7 +105,11 @@ def _linear_ode(cls: Any, dense: bool) -> tuple[int, int]:
 def _engine_runs(ctrl: pp.PIDPBC) -> dict[str, Callable[[], Any]]:
     def run(n_out: int) -> pp.Trajectory:
         return pp.simulate(
-            ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=n_out, rtol=RTOL, atol=ATOL
+            ctrl,
+            Q0,
+            t_final=T_FINAL,
+            setpoints=SETPOINTS,
+            solver=pp.Solver(n_out=n_out, rtol=RTOL, atol=ATOL),
         )
 
     def run_and_read() -> pp.Trajectory:

@@ -191,11 +191,9 @@ def _pp_run(
         ctrl,
         q0,
         t_final=T_FINAL,
-        t_eval=T_OUT,
-        rtol=rtol,
-        atol=rtol / 100,
-        max_step=max_step,
-        det_threshold=det_threshold,
+        solver=pp.Solver(
+            t_eval=T_OUT, rtol=rtol, atol=rtol / 100, max_step=max_step, det_threshold=det_threshold
+        ),
     )
     whole, cpu = time.perf_counter() - t0, time.process_time() - c0
     if traj.status != "success":

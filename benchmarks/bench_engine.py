@@ -253,7 +253,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     def run(n_out: int, **kw: object) -> pp.Trajectory:
         return pp.simulate(
-            ctrl, Q0, t_final=T_FINAL, setpoints=SETPOINTS, n_out=n_out, rtol=RTOL, atol=ATOL, **kw
+            ctrl,
+            Q0,
+            t_final=T_FINAL,
+            setpoints=SETPOINTS,
+            solver=pp.Solver(n_out=n_out, rtol=RTOL, atol=ATOL),
+            **kw,
         )
 
     reads: list[float] = []  # the time of the reads alone, each round
@@ -267,7 +272,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return tr
 
     run(2)  # warm up (Numba cache, imports)
-    pp.simulate(ctrl, Q0, t_final=0.01, control_period=1e-3)  # and the sampled-data kernels
+    pp.simulate(
+        ctrl, Q0, t_final=0.01, feedback=pp.Feedback(control_period=1e-3)
+    )  # and the sampled-data kernels
     bare_run(ctrl)
     print(f"pidpbc_pin {pp.__version__}, pinocchio {pin.__version__}, numpy {np.__version__}")
     # interleaved rounds, the minimum of each kept: every measure sees the same machine load
@@ -346,7 +353,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us"
     )
 
-    ts, trs = best_run(lambda: run(2, control_period=1e-3), max(1, args.repeats // 3))
+    ts, trs = best_run(
+        lambda: run(2, feedback=pp.Feedback(control_period=1e-3)), max(1, args.repeats // 3)
+    )
     print("3. sampled data at 1 kHz, 10 s")
     print(
         f"   {ts * 1e3:8.1f} ms, real-time factor {T_FINAL / ts:.1f}x, nfev {trs.nfev} "

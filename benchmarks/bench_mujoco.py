@@ -132,16 +132,25 @@ def bench(name: str, t_final: float, repeats: int) -> dict[str, float]:
     pd = PD(robot)
     plant = MujocoPlant(robot, timestep=T)
     ticks = round(t_final / T)
-    kw = {"t_final": t_final, "control_period": T}
+    kw = {"t_final": t_final}
+    sampled = pp.Feedback(control_period=T)
     best = _interleaved(
         {
             "step": lambda: mj_step_loop(plant, ticks),
             "law": lambda: mujoco_law_loop(plant, ctrl, q0, ticks),
-            "mujoco": lambda: simulate_mujoco(ctrl, q0, n_out=1001, **kw),
-            "pinocchio": lambda: pp.simulate(ctrl, q0, n_out=2, **kw),
-            "pinocchio_1001": lambda: pp.simulate(ctrl, q0, n_out=1001, **kw),
+            "mujoco": lambda: simulate_mujoco(
+                ctrl, q0, control_period=T, solver=pp.Solver(n_out=1001), **kw
+            ),
+            "pinocchio": lambda: pp.simulate(
+                ctrl, q0, solver=pp.Solver(n_out=2), feedback=sampled, **kw
+            ),
+            "pinocchio_1001": lambda: pp.simulate(
+                ctrl, q0, solver=pp.Solver(n_out=1001), feedback=sampled, **kw
+            ),
             "pd_bare": lambda: pd_loop(plant, pd, q0, ticks),
-            "pd_mujoco": lambda: simulate_mujoco(pd, q0, n_out=1001, **kw),
+            "pd_mujoco": lambda: simulate_mujoco(
+                pd, q0, control_period=T, solver=pp.Solver(n_out=1001), **kw
+            ),
         },
         repeats,
     )

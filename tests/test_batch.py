@@ -358,7 +358,7 @@ def test_per_run_options_and_broadcast_initial_state(ctrl):
         options=[
             {"t_final": 1.0},
             {"t_final": 2.0, "setpoints": [(1.0, [-0.3])]},
-            {"t_final": 1.0, "rtol": -1.0},
+            {"t_final": 1.0, "solver": pp.Solver(t_eval=[0.0, 5.0])},  # past its t_final
         ],
     )
     assert len(runs) == 3 and np.array_equal(runs.q0, np.tile(q0, (3, 1)))
@@ -369,7 +369,7 @@ def test_per_run_options_and_broadcast_initial_state(ctrl):
     )
     assert np.array_equal(runs.final_error[1], direct.final_error())
     # a bad option fails its own run only
-    assert runs.status[2] == "error" and "ConfigurationError: rtol" in runs.message[2]
+    assert runs.status[2] == "error" and "ConfigurationError: t_eval" in runs.message[2]
     assert runs.status[:2] == ("success", "success")
 
 

@@ -88,7 +88,7 @@ def test_continuous_vector_field_names_a_non_finite_state_as_the_general_one(cas
 def test_sampled_step_is_the_general_step(case, plant):
     ctrl, q0 = case
     m = ctrl.robot.m
-    if "disturbance" in plant:
+    if "physics" in plant:
         plant = {"physics": pp.Physics(disturbance=np.full(m, 0.3))}
     loop = _loop(ctrl, q0, feedback=pp.Feedback(control_period=1e-3), **plant)
     stepper = sampled._FixedStep(loop, None)

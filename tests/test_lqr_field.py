@@ -321,7 +321,7 @@ def test_worker_processes_run_the_fused_field_bit_for_bit():
     q0s = ctrl.q_star + np.array(
         [[0.1, 0.0, 0.0, 0.1], [-0.1, 0.05, 0.1, 0.0], [0.0, 0.1, 0.0, 0.2]]
     )
-    kw = {"t_final": 1.0, "n_out": 5, "keep_trajectories": True}
+    kw = {"t_final": 1.0, "solver": pp.Solver(n_out=5), "keep_trajectories": True}
     serial = pp.simulate_many(ctrl, q0s, n_jobs=1, **kw)
     par = pp.simulate_many(ctrl, q0s, n_jobs=2, chunk_size=1, **kw)
     assert par.workers == 2

@@ -8,6 +8,7 @@ at the same control period (inclined cart-pendulum of Sec. 6.2, overhead crane).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -441,12 +442,13 @@ def _compare(c, q0, t_final, T=1e-3, substeps=(1,), n_out=51, ref_steps=1, **kw)
     The reference is the Pinocchio engine's sampled-data run, whose fixed-step RK4 takes
     ``ref_steps`` steps a tick (max_step = T / ref_steps).
     """
+    feedback = kw.pop("feedback", pp.Feedback())
     ref = pp.simulate(
         c,
         q0,
         t_final=t_final,
         solver=pp.Solver(n_out=n_out, max_step=T / ref_steps),
-        feedback=pp.Feedback(control_period=T),
+        feedback=dataclasses.replace(feedback, control_period=T),
         **kw,
     )
     assert ref.success, ref.message
@@ -459,6 +461,7 @@ def _compare(c, q0, t_final, T=1e-3, substeps=(1,), n_out=51, ref_steps=1, **kw)
             control_period=T,
             substeps=sub,
             solver=pp.Solver(n_out=n_out),
+            feedback=feedback,
             **kw,
         )
         assert tr.success, tr.message
@@ -512,7 +515,7 @@ def test_other_forms_of_the_law_as_the_pinocchio_engine(case):
             robot, CRANE_GAINS, np.zeros(4), derivative="filtered", derivative_filter=(30.0, 30.0)
         )
         q0, kw = Q0_CRANE, {}
-    ref, diffs = _compare(c, q0, 1.0, solver=pp.Solver(n_out=11), **kw)
+    ref, diffs = _compare(c, q0, 1.0, n_out=11, **kw)
     assert diffs[0] <= TOL_SAME_RK4, (case, diffs)
     assert ref.xi.shape[1] == (0 if case == "static form" else 2 * robot.m)
 
@@ -529,7 +532,7 @@ def test_setpoints_noise_saturation_and_disturbance_as_the_pinocchio_engine(cart
         "seed": 3,
         "torque_limits": [6.0],
     }
-    ref, diffs = _compare(c, Q0_CART, 1.0, solver=pp.Solver(n_out=21), **kw)
+    ref, diffs = _compare(c, Q0_CART, 1.0, n_out=21, **kw)
     assert diffs[0] <= TOL_SAME_RK4, diffs
     assert ref.setpoint_times == (0.5,) and np.count_nonzero(ref.t == 0.5) == 2
     assert ref.torque_saturation.count > 0  # the limit was active
@@ -545,7 +548,7 @@ def test_time_varying_disturbance_is_held_per_physics_step(cart):
         0.5,
         T=2e-3,
         substeps=(1, 2),
-        solver=pp.Solver(n_out=11),
+        n_out=11,
         physics=pp.Physics(disturbance=lambda t: np.array([0.5 * math.sin(20.0 * t)])),
         ref_steps=16,
     )

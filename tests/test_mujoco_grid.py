@@ -110,15 +110,12 @@ def test_samples_off_the_step_grid_have_the_runs_own_fourth_order_error(ctrl):
     off = on[:-1] + 0.37 * T + 1.234e-4
     t_eval = np.sort(np.r_[on, off])
     is_on = np.isin(t_eval, on)
-    kw = {
-        "t_final": T_FINAL,
-        "solver": pp.Solver(t_eval=t_eval),
-        "feedback": pp.Feedback(control_period=T),
-    }
-    ref = pp.simulate(ctrl, Q0, solver=pp.Solver(max_step=T / 32), **kw)
+    kw = {"t_final": T_FINAL, "feedback": pp.Feedback(control_period=T)}
+    ref = pp.simulate(ctrl, Q0, solver=pp.Solver(t_eval=t_eval, max_step=T / 32), **kw)
     errors = []
     for substeps in (1, 2):
-        mj = pp.simulate(ctrl, Q0, engine="mujoco", solver=pp.Solver(max_step=T / substeps), **kw)
+        solver = pp.Solver(t_eval=t_eval, max_step=T / substeps)
+        mj = pp.simulate(ctrl, Q0, engine="mujoco", solver=solver, **kw)
         assert mj.success, mj.message
         e = _diff(mj, ref)[:-1]  # the last row is t_final
         e_on, e_off = e[is_on].max(), e[~is_on].max()

@@ -16,6 +16,7 @@ configurations it visits (a numerical check on samples, not a proof).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -43,8 +44,8 @@ def _operating_domain(traj):
 
 def _sec62(robot, gains=PAPER_GAINS, cancel=True, **kw):
     ctrl = pp.SEC_6_2.controller(robot, gains, cancel_potential=cancel)
-    kw.setdefault("n_out", 201)
-    return pp.SEC_6_2.simulate(ctrl, **kw)
+    solver = kw.pop("solver", pp.Solver())
+    return pp.SEC_6_2.simulate(ctrl, solver=dataclasses.replace(solver, n_out=201), **kw)
 
 
 @pytest.fixture(scope="module")

@@ -13,6 +13,7 @@ rows in arrays grown by doubling.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -278,11 +279,10 @@ def test_a_run_out_of_steps_keeps_the_samples_of_its_held_steps(incline):
     """The step budget ends the run between two flushes: the samples of the steps held
     until then are written, the same as those of the run that goes on."""
     ctrl = pp.PIDPBC(incline, PAPER_GAINS, np.zeros(2))
-    kw = {"t_final": 10.0, "solver": pp.Solver(n_out=4001, rtol=1e-9, atol=1e-11)}
-    full = pp.simulate(ctrl, Q0, **kw)
-    short = pp.simulate(
-        ctrl, Q0, solver=pp.Solver(max_steps=70), **kw
-    )  # more steps than one buffer holds
+    solver = pp.Solver(n_out=4001, rtol=1e-9, atol=1e-11)
+    full = pp.simulate(ctrl, Q0, t_final=10.0, solver=solver)
+    # more steps than one buffer holds
+    short = pp.simulate(ctrl, Q0, t_final=10.0, solver=dataclasses.replace(solver, max_steps=70))
     assert full.success and short.status == "integration_failed", short.message
     inner = slice(1, len(short) - 1)  # the samples strictly inside, before the last one
     assert len(short) > 100

@@ -140,7 +140,7 @@ def _reference(robot, tr, kw):
                 tau = np.clip(ck.torque(q, v, z1, z2), -limit, limit)
             ref["tau"].append(tau)
             force = np.zeros(robot.n)
-            force[s:] = tau + kw.get("disturbance", 0.0)
+            force[s:] = tau + (kw["physics"].disturbance if "physics" in kw else 0.0)
             force -= robot.damping_coefficients * v
             ref["qdd"].append(robot.generalized_forward_dynamics(q, v, force))
             ref["u"].append(ck.input_u(q, tau))

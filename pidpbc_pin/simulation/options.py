@@ -392,15 +392,16 @@ def _controllers(
 FORMS = ("integrator", "static")
 
 
-def _form(form: object) -> None:
+def _form(form: object) -> str | None:
     if form is not None and form not in FORMS:
         raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
+    return cast("str | None", form)
 
 
 def _with_form(ctrl: Controller, form: object) -> Controller:
+    form = _form(form)
     if form is None:
         return ctrl
-    _form(form)
     if getattr(ctrl, "form", None) == form:
         return ctrl
     if not callable(getattr(ctrl, "with_form", None)):
@@ -910,7 +911,7 @@ def set_field(kw: Mapping[str, Any], name: str, value: object) -> dict[str, Any]
     if group is None:
         group = GROUPS[key]()
     if isinstance(group, GROUPS[key]):  # else resolve() refuses it, naming the group
-        out[key] = dataclasses.replace(group, **{name: value})
+        out[key] = dataclasses.replace(cast(Any, group), **{name: value})
     return out
 
 

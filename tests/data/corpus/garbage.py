@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 
+from pidpbc_pin.simulation import Solver
+
 #: id -> value
 GARBAGE = {
     "None": None,
@@ -33,7 +35,7 @@ def valid_calls(fx: dict) -> dict[str, dict]:
         "DiscretePIDPBC": {"controller": ctrl, "dt": 0.01, "torque_limits": 5.0},
         "check_assumptions": {"robot": robot, "samples": 8, "seed": 0},
         "load_model": {"name": "cart_pendulum_incline"},
-        "simulate": {"ctrl": ctrl, "q0": [0.1, 0.0], "t_final": 0.05, "n_out": 11},
+        "simulate": {"ctrl": ctrl, "q0": [0.1, 0.0], "t_final": 0.05, "solver": Solver(n_out=11)},
         "plot_trajectory": {"traj": traj},
         "plot_positions": {"traj": traj},
         "plot_velocities": {"traj": traj},
