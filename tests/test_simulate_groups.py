@@ -323,6 +323,34 @@ def test_simulate_many_old_keywords_warn_once_at_the_caller(ctrl):
     np.testing.assert_array_equal(old.final_error, new.final_error)
 
 
+def test_simulate_many_old_keywords_per_run_still_refine_the_common_groups(ctrl):
+    """An old keyword in options[i] warns, refines the common group like a per-run group,
+    and a bad value fails its own run only, as before."""
+    with pytest.warns(DeprecationWarning) as seen:
+        runs = pp.simulate_many(
+            ctrl,
+            [Q0, Q0],
+            n_jobs=1,
+            t_final=T_FINAL,
+            seed=1,
+            feedback=pp.Feedback(measurement_noise=1e-3),
+            options=[{"control_period": 0.01}, {"rtol": -1.0}],
+            keep_trajectories=True,
+        )
+    texts = sorted(str(w.message) for w in seen)
+    assert len(texts) == 2 and texts[0].startswith("simulate(control_period=...) is deprecated")
+    assert texts[1].startswith("simulate(rtol=...) is deprecated")
+    assert runs.status[1] == "error" and "ConfigurationError: rtol" in runs.message[1]
+    direct = pp.simulate(
+        ctrl,
+        Q0,
+        t_final=T_FINAL,
+        seed=1,
+        feedback=pp.Feedback(control_period=0.01, measurement_noise=1e-3),
+    )
+    _same(runs.trajectories[0], direct)
+
+
 def test_simulate_many_refuses_a_disturbance_given_twice(ctrl):
     with pytest.raises(ConfigurationError, match="'disturbance' is given both as disturbances="):
         pp.simulate_many(

@@ -395,7 +395,7 @@ FORMS = ("integrator", "static")
 def _form(form: object) -> str | None:
     if form is not None and form not in FORMS:
         raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
-    return cast("str | None", form)
+    return form
 
 
 def _with_form(ctrl: Controller, form: object) -> Controller:
