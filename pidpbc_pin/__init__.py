@@ -86,6 +86,9 @@ _LAZY = {
     "LimitReport": "simulation",
     "Trajectory": "simulation",
     "simulate": "simulation",
+    "Feedback": "simulation",
+    "Physics": "simulation",
+    "Solver": "simulation",
     "ActuationTable": "analysis",
     "RegionEstimate": "analysis",
     "TuningResult": "analysis",
@@ -143,7 +146,15 @@ if TYPE_CHECKING:
     from .models import bundled_models, load_model
     from .reports import Result
     from .scenarios import SEC_6_2, Scenario
-    from .simulation import Controller, LimitReport, Trajectory, simulate
+    from .simulation import (
+        Controller,
+        Feedback,
+        LimitReport,
+        Physics,
+        Solver,
+        Trajectory,
+        simulate,
+    )
 
 
 __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
@@ -164,6 +175,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "EquilibriumError",
     "EquilibriumTable",
     "ExtraUnavailable",
+    "Feedback",
     "FrameBudgetWarning",
     "GainError",
     "GainReport",
@@ -185,6 +197,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "NotInClassError",
     "NotSelfContained",
     "PIDPBC",
+    "Physics",
     "PidPbcError",
     "PidPbcWarning",
     "RegionEstimate",
@@ -195,6 +208,7 @@ __all__ = [  # sorted; the lazy names are checked against _LAZY by the tests
     "Scenario",
     "Scenarios",
     "SimulationError",
+    "Solver",
     "Spring",
     "Trajectory",
     "TrajectoryFileError",

@@ -36,6 +36,7 @@ from .._lazy import LazyModule
 from ..batch import simulate_many
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
+from ..simulation.options import given, set_field
 from ._types import GridLike, fields_of
 
 #: the plots, for the deprecated :meth:`BasinMap.plot` only (removed next release): loaded
@@ -403,8 +404,8 @@ def basin_map(
         n_jobs, backend: as for :func:`~pidpbc_pin.simulate_many`.
         progress: a tqdm bar on stderr counting the runs (``simulate_many``'s).
         kwargs: further ``simulate`` keywords common to every run (``plant=``,
-            ``torque_limits=``, ``rtol=``...); ``n_out`` defaults to 51 (only the final
-            state is used).
+            ``torque_limits=``, ``solver=Solver(rtol=...)``...); the solver's ``n_out``
+            defaults to 51 (only the final state is used).
 
     Returns:
         A :class:`BasinMap`.
@@ -424,7 +425,8 @@ def basin_map(
     tolerance = validation.positive("tolerance", tolerance, unit="[rad]/[m]")
     q0, axes, values = grid_states(ctrl, grid)
     v0 = None if v0 is None else np.array(robot.check_vector(v0, "v0"))
-    kwargs.setdefault("n_out", 51)
+    if not given(kwargs, "n_out"):
+        kwargs = set_field(kwargs, "n_out", 51)
     progress = validation.flag("progress", progress)
     runs = simulate_many(
         ctrl,
