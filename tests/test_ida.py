@@ -200,7 +200,10 @@ def test_hd_decreases_and_runs_converge(ida: pp.IDAPBC) -> None:
             starts.append(q0)
     for q0 in starts:
         traj = pp.simulate(
-            ida, q0, t_final=T_FINAL[robot.name], record_dissipation=True, rtol=1e-9, atol=1e-11
+            ida,
+            q0,
+            t_final=T_FINAL[robot.name],
+            solver=pp.Solver(record_dissipation=True, rtol=1e-9, atol=1e-11),
         )
         assert traj.status == "success", (robot.name, q0, traj.message)
         Hd = np.asarray(traj.H_d)

@@ -103,7 +103,7 @@ class IDAPBC:
 
     The engine's controller protocol: ``state_size`` 0, ``control`` (tau, empty),
     ``with_setpoint``, ``diagnostics`` (H_d recorded in the trajectory) and
-    ``dissipation_rate`` (``simulate(..., record_dissipation=True)`` integrates
+    ``dissipation_rate`` (``simulate(..., solver=Solver(record_dissipation=True))`` integrates
     :math:`\\tilde p_a^\\top K_v \\tilde p_a`, so that :math:`H_d(t) + w(t) = H_d(0)`).
 
     **Defaults** of ``inertia``, ``potential_gain`` and ``damping`` (each one left ``None``):
