@@ -1,8 +1,25 @@
 """Imports on first use: a module-level ``__getattr__`` (PEP 562), a stand-in for a module
-imported when one of its attributes is first read.
+imported when one of its attributes is first read, and a stand-in for a class in annotations.
 
 They keep ``import pidpbc_pin`` cheap: scipy's integrators, yourdfpy (and with it trimesh),
 Numba, matplotlib and meshcat are imported where they are first needed, not by the package.
+
+The annotations of the package name optional or slow dependencies (``pd.DataFrame``,
+``control.NonlinearIOSystem``, matplotlib's ``Axes``) that a module imports only for type
+checkers, under ``if TYPE_CHECKING:``. At run time the same names are bound to stand-ins, so
+that :func:`typing.get_type_hints` (IDEs, pydantic, Sphinx) resolves them to the real classes,
+importing the dependency then and not before::
+
+    if TYPE_CHECKING:
+        import pandas as pd
+        from matplotlib.axes import Axes
+    else:
+        pd = LazyModule("pandas")  # a module alias
+        Axes = lazy_type("matplotlib.axes", "Axes")  # a class alias
+
+Where the dependency is not installed, resolving such a hint raises :class:`ImportError`
+naming it (``ModuleNotFoundError: No module named 'pandas'``); every other hint still
+resolves.
 """
 
 from __future__ import annotations
@@ -10,7 +27,7 @@ from __future__ import annotations
 import importlib
 import types
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import Any, ForwardRef
 
 
 def lazy_getattr(
@@ -69,3 +86,19 @@ class LazyModule:
     def __repr__(self) -> str:
         state = "imported" if self._module is not None else "not imported yet"
         return f"<LazyModule {self._name!r} ({state})>"
+
+
+def lazy_type(module: str, name: str) -> Any:  # a stand-in for any class in annotations
+    """The class ``module.name`` as annotations use it, without importing ``module``.
+
+    A :class:`typing.ForwardRef` whose expression imports ``module`` (with the builtin
+    ``__import__``, so it needs nothing from the namespace it is evaluated in):
+    :func:`typing.get_type_hints` gives the class itself, importing ``module`` then; a
+    missing ``module`` raises :class:`ModuleNotFoundError` naming it.
+
+    A forward reference joins unions with ``|`` from Python 3.11 on: on 3.10,
+    ``get_type_hints`` cannot evaluate an annotation ``Axes | None`` whose ``Axes`` is one
+    (``typing.Optional[Axes]`` it can). Module-level aliases built from it are therefore
+    written with strings or ``typing`` forms, never ``|``, so that importing works everywhere.
+    """
+    return ForwardRef(f"__import__({module!r}, fromlist=[{name!r}]).{name}")

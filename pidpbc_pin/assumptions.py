@@ -51,17 +51,15 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, cast
+from typing import cast
 
 import numpy as np
 
 from . import validation
 from .errors import ConfigurationError, NotInClassError, PidPbcError, URDFError
+from .protocols import ArrayLike, DomainLike, FloatArray, IntArray, SeedLike
 from .reports import AssumptionResult, CheckReport, domain_text
 from .robot import Robot
-
-if TYPE_CHECKING:
-    from .protocols import ArrayLike, DomainLike, FloatArray, IntArray, SeedLike
 
 __all__ = [
     "BISECTION_STEPS",

@@ -46,24 +46,36 @@ import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDict, cast, overload
+from typing import (
+    TYPE_CHECKING,
+    Any,
+    NamedTuple,
+    Protocol,
+    TypeAlias,
+    TypedDict,
+    Union,
+    cast,
+    overload,
+)
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import _progress, validation
+from ._lazy import LazyModule, lazy_type
 from .errors import BatchError, BatchInterrupted, ConfigurationError, PidPbcError
+from .protocols import SeedLike
 from .reports import Result, Table
 from .robot import Robot
-from .simulation import STATUSES, Trajectory, simulate
+from .simulation import STATUSES, Controller, Trajectory, simulate
 from .simulation.options import make_options
 
 if TYPE_CHECKING:
     import pandas as pd
     from dask.distributed import Client
-    from numpy.typing import ArrayLike
-
-    from .protocols import SeedLike
-    from .simulation import Controller
+else:
+    pd = LazyModule("pandas", hint="pip install 'pidpbc_pin[pandas]'")
+    Client = lazy_type("dask.distributed", "Client")
 
 __all__ = [
     "BATCH_STATUSES",
@@ -91,7 +103,7 @@ ON_ERROR = ("raise", "keep")
 Keywords: TypeAlias = "dict[str, Any]"
 #: What ``simulate_many(..., backend=)`` accepts: None or "joblib" (local processes), "dask"
 #: (the current ``dask.distributed`` Client) or a ``dask.distributed.Client``.
-Backend: TypeAlias = "str | Client | None"
+Backend: TypeAlias = Union[str, Client, None]  # noqa: UP007 - on 3.10 `|` refuses a lazy_type
 #: What ``simulate(..., disturbance=)`` accepts: a constant (m,) or a function of t [s].
 Disturbance: TypeAlias = "ArrayLike | Callable[[float], ArrayLike] | None"
 

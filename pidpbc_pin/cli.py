@@ -53,6 +53,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from . import __version__, models
 from ._files import atomic_path
@@ -73,17 +74,12 @@ from .errors import UsageError as _Usage
 from .reports import jsonable
 from .robot import Robot
 from .scenarios import SEC_6_2
-from .simulation import simulate
+from .simulation import Trajectory, simulate
 from .viz import meshcat as viz_meshcat
 from .viz import plots
 
 if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
     from tqdm import tqdm
-
-    from .controller import Gains
-    from .robot import Robot
-    from .simulation import Trajectory
 
 __all__ = ["main"]
 

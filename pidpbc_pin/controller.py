@@ -48,12 +48,14 @@ from typing import TYPE_CHECKING, Literal, cast
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from . import _equilibrium, _kernels, law, validation
 from ._diagnostics import SignalBatch, pidpbc_diagnostics
 from ._equilibrium import EQUILIBRIUM_TOLERANCE
-from .assumptions import check_assumptions
-from .discrete import DiscretePIDPBC
+from ._lazy import lazy_type
+from .assumptions import AssumptionReport, check_assumptions
+from .discrete import DiscretePIDPBC, TorqueLimits
 from .errors import (
     ConfigurationError,
     EquilibriumError,
@@ -66,26 +68,24 @@ from .errors import (
 from .iosys import controller_iosystem
 from .law import SINGULAR_GAIN_TOLERANCE
 from .linearization import Linearization, closed_loop_linearization
+from .protocols import ComplexArray, DomainLike, FloatArray
 from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR, Robot
 
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
-    from numpy.typing import ArrayLike
+else:
+    NonlinearIOSystem = lazy_type("control", "NonlinearIOSystem")
 
-    from .assumptions import AssumptionReport
-    from .discrete import TorqueLimits
-    from .protocols import ComplexArray, DomainLike, FloatArray
-
-    #: ``control_unchecked(q, v, xi) -> (tau, xi_dot)``
-    _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
-    #: ``field(x) -> (dx/dt, ok)`` of :meth:`PIDPBC.model_field`
-    _Field = Callable[[FloatArray], tuple[FloatArray, bool]]
-    #: ``law(q, v, z1_prev, T, y_prev) -> (tau_k, z1_k, y_k)`` of a sampled-data tick
-    _Tick = Callable[
-        [FloatArray, FloatArray, FloatArray, float, FloatArray | None],
-        tuple[FloatArray, FloatArray, FloatArray],
-    ]
+#: ``control_unchecked(q, v, xi) -> (tau, xi_dot)``
+_Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
+#: ``field(x) -> (dx/dt, ok)`` of :meth:`PIDPBC.model_field`
+_Field = Callable[[FloatArray], tuple[FloatArray, bool]]
+#: ``law(q, v, z1_prev, T, y_prev) -> (tau_k, z1_k, y_k)`` of a sampled-data tick
+_Tick = Callable[
+    [FloatArray, FloatArray, FloatArray, float, FloatArray | None],
+    tuple[FloatArray, FloatArray, FloatArray],
+]
 
 __all__ = [
     "A5_MARGIN",

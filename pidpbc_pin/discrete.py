@@ -56,24 +56,21 @@ from __future__ import annotations
 
 import copy
 import math
-from typing import TYPE_CHECKING, TypeAlias
+from typing import TypeAlias
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from . import law, validation
 from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError
-
-if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
-
-    from .protocols import FloatArray
-    from .robot import Robot
+from .protocols import FloatArray
+from .robot import Robot
 
 #: What ``torque_limits`` accepts: None, "urdf", a bound b (scalar or (m,)) for [-b, b], or a
 #: pair (lower, upper) of (m,) arrays [N or N m].
-TorqueLimits: TypeAlias = "str | ArrayLike | tuple[ArrayLike, ArrayLike] | None"
+TorqueLimits: TypeAlias = str | ArrayLike | tuple[ArrayLike, ArrayLike] | None
 #: One evaluation of the dynamics: (M upper triangle, C, gravity, spring force).
 _Dynamics: TypeAlias = "tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]"
 

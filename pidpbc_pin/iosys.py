@@ -36,14 +36,20 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._lazy import LazyModule, lazy_type
 from .errors import ConfigurationError
+from .protocols import FloatArray
 from .robot import Robot, python_control, robot_iosystem, signal_names
 
+# The engine's protocol is imported for type checkers only (importing pidpbc_pin.simulation
+# costs a fifth of a second, and the bridge only reads the controller's members).
 if TYPE_CHECKING:
     import control
 
-    from .protocols import FloatArray
     from .simulation.protocol import Controller
+else:
+    control = LazyModule("control", hint="pip install 'pidpbc_pin[control]'")
+    Controller = lazy_type("pidpbc_pin.simulation.protocol", "Controller")
 
 __all__ = [
     "closed_loop_initial_state",

@@ -33,13 +33,15 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ._equilibrium import EQUILIBRIUM_TOLERANCE
+from ._lazy import LazyModule
+from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError, ControlUnavailable, EquilibriumError
 from .robot import Robot, symmetrize_upper
 
 if TYPE_CHECKING:
     import control
-
-    from ._pidpbc_like import PidPbcLike
+else:
+    control = LazyModule("control", hint="pip install 'pidpbc_pin[control]'")
 
 __all__ = [
     "ControlUnavailable",

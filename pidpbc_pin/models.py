@@ -41,16 +41,18 @@ from lxml import etree
 
 from ._lazy import LazyModule
 from .errors import ModelParameterError, UnknownModelError, URDFError
+from .protocols import FloatArray
 from .robot import Robot
+
+if sys.version_info >= (3, 11):
+    from importlib.resources.abc import Traversable
+else:  # pragma: no cover - Python 3.10 (importlib.abc.Traversable is deprecated from 3.12)
+    from importlib.abc import Traversable
 
 # yourdfpy (and trimesh with it) takes most of a second to import: only generating a URDF from
 # parameters needs it, not loading a bundled one.
 if TYPE_CHECKING:
-    from importlib.abc import Traversable
-
     import yourdfpy
-
-    from .protocols import FloatArray
 else:
     yourdfpy = LazyModule("yourdfpy")
 

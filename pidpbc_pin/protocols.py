@@ -21,10 +21,12 @@ True
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Protocol, TypeAlias, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, TypeAlias, Union, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from ._lazy import lazy_type
 
 __all__ = [
     "ArrayLike",
@@ -54,19 +56,30 @@ IntArray: TypeAlias = NDArray[np.intp]
 #: ``None`` (the robot's :meth:`~pidpbc_pin.Robot.default_domain`), a box
 #: ``(lower, upper)`` of two arrays (n,) in the order q = (q_u, q_a), or a mapping
 #: ``{joint: (lower, upper)}`` overriding the default box for some joints [rad] or [m].
-DomainLike: TypeAlias = "Mapping[str, ArrayLike] | ArrayLike | None"
+DomainLike: TypeAlias = Mapping[str, ArrayLike] | ArrayLike | None
 
-#: A seed as every ``seed=`` of the library takes it (SPEC 7): an integer >= 0, a
-#: ``numpy.random.Generator`` (drawn from once per call), a ``numpy.random.SeedSequence``, or
-#: ``None`` (fresh entropy); :func:`pidpbc_pin.validation.seed` turns it into the integer that
-#: results record.
-SeedLike: TypeAlias = "int | np.integer[Any] | np.random.Generator | np.random.SeedSequence | None"
+if TYPE_CHECKING:
+    #: A seed as every ``seed=`` of the library takes it (SPEC 7): an integer >= 0, a
+    #: ``numpy.random.Generator`` (drawn from once per call), a ``numpy.random.SeedSequence``,
+    #: or ``None`` (fresh entropy); :func:`pidpbc_pin.validation.seed` turns it into the
+    #: integer that results record.
+    SeedLike: TypeAlias = (
+        int | np.integer[Any] | np.random.Generator | np.random.SeedSequence | None
+    )
+else:  # numpy.random takes 70 ms to import: it is imported by the first seeded call
+    SeedLike = Union[  # noqa: UP007 - on 3.10 `|` refuses a lazy_type
+        int,
+        np.integer[Any],
+        lazy_type("numpy.random", "Generator"),
+        lazy_type("numpy.random", "SeedSequence"),
+        None,
+    ]
 
 #: Bounds of the actuated forces [N] or [N m] as ``simulate(..., torque_limits=...)`` and
 #: the discrete stepper take them: ``None`` (none), ``"urdf"`` (the URDF's ``<limit effort>``
 #: of the actuated joints), a bound b (scalar or (m,)) meaning [-b, b], or a pair
 #: ``(lower, upper)`` of (m,) arrays.
-TorqueLimits: TypeAlias = "str | ArrayLike | tuple[ArrayLike, ArrayLike] | None"
+TorqueLimits: TypeAlias = str | ArrayLike | tuple[ArrayLike, ArrayLike] | None
 
 
 @runtime_checkable

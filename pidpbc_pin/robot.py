@@ -40,8 +40,10 @@ from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from . import _meshes, _urdf, validation
+from ._lazy import lazy_type
 from ._urdf import INERTIA_RTOL
 from .errors import (
     ActuationError,
@@ -50,12 +52,12 @@ from .errors import (
     MeshNotFoundWarning,
     URDFError,
 )
+from .protocols import FloatArray, IntArray
 
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
-    from numpy.typing import ArrayLike
-
-    from .protocols import FloatArray, IntArray
+else:
+    NonlinearIOSystem = lazy_type("control", "NonlinearIOSystem")
 
 __all__ = [
     "COUPLING_EPSABS",
@@ -168,7 +170,7 @@ class Spring:
 
 #: What ``springs={joint: spec}`` accepts for one joint: a stiffness k [N/m or N m/rad], a
 #: pair (k, rest) (or (k,)) or a :class:`Spring`.
-SpringSpec: TypeAlias = "float | Sequence[float] | FloatArray | Spring"
+SpringSpec: TypeAlias = float | Sequence[float] | FloatArray | Spring
 
 
 @functools.cache

@@ -20,17 +20,14 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from .controller import PIDPBC, Gains
 from .models import load_model
-from .simulation import simulate
-
-if TYPE_CHECKING:
-    from .robot import Robot
-    from .simulation import Controller, Trajectory
+from .robot import Robot
+from .simulation import Controller, Trajectory, simulate
 
 __all__ = ["SEC_6_2", "Scenario"]
 

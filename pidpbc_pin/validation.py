@@ -16,14 +16,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING, TypeGuard, cast, overload
+from typing import TypeGuard, cast, overload
 
 import numpy as np
 
 from .errors import ConfigurationError
-
-if TYPE_CHECKING:
-    from .protocols import FloatArray, LimitedRobotLike, RobotLike
+from .protocols import FloatArray, LimitedRobotLike, RobotLike
 
 __all__ = [
     "LIMIT_ROUNDING",
