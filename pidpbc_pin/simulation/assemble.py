@@ -4,17 +4,15 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING, Any, TypeAlias, cast
+from typing import Any, TypeAlias, cast
 
 import numpy as np
 
 from ..errors import PidPbcError
+from ..protocols import FloatArray, IntArray
 from .closed_loop import ClosedLoop
+from .protocol import SignalBatchLike, SupportsDiagnostics, SupportsSignalBatch
 from .trajectory import DIAGNOSTICS, LAZY, Trajectory, limit_report
-
-if TYPE_CHECKING:
-    from ..protocols import FloatArray, IntArray
-    from .protocol import SignalBatchLike, SupportsDiagnostics, SupportsSignalBatch
 
 __all__ = ["assemble"]
 

@@ -21,46 +21,45 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, TypedDict, cast
+from typing import Any, TypedDict, cast
 
 import numpy as np
 import pinocchio as pin
 
 from ..errors import GainError, PidPbcError, SimulationError
+from ..protocols import FloatArray, IntArray
+from ..robot import Robot
 from .options import Options, fmt
 from .plant import Plant
+from .protocol import (
+    Controller,
+    SupportsAuxiliary,
+    SupportsDiagnostics,
+    SupportsModelField,
+    SupportsSetpoints,
+    SupportsStop,
+)
 
-if TYPE_CHECKING:
-    from ..protocols import FloatArray, IntArray
-    from ..robot import Robot
-    from .protocol import (
-        Controller,
-        SupportsAuxiliary,
-        SupportsDiagnostics,
-        SupportsModelField,
-        SupportsSetpoints,
-        SupportsStop,
-    )
+#: ``control(q, v, xi) -> (tau, xi_dot)`` (or ``control_unchecked``)
+_Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
+#: ``accel(t, q, v, tau) -> qdd``
+_Accel = Callable[[float, FloatArray, FloatArray, FloatArray], FloatArray]
+#: ``rhs(t, x) -> dx/dt`` and an event ``g(t, x)``
+_Rhs = Callable[[float, FloatArray], FloatArray]
+_Event = Callable[[float, FloatArray], float]
 
-    #: ``control(q, v, xi) -> (tau, xi_dot)`` (or ``control_unchecked``)
-    _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
-    #: ``accel(t, q, v, tau) -> qdd``
-    _Accel = Callable[[float, FloatArray, FloatArray, FloatArray], FloatArray]
-    #: ``rhs(t, x) -> dx/dt`` and an event ``g(t, x)``
-    _Rhs = Callable[[float, FloatArray], FloatArray]
-    _Event = Callable[[float, FloatArray], float]
 
-    class Recorded(TypedDict):
-        """The arrays of :meth:`ClosedLoop.recorded`."""
+class Recorded(TypedDict):
+    """The arrays of :meth:`ClosedLoop.recorded`."""
 
-        t: FloatArray
-        q: FloatArray
-        v: FloatArray
-        xi: FloatArray
-        seg: IntArray
-        aux: FloatArray | None
-        w: FloatArray | None
-        tau: FloatArray | None
+    t: FloatArray
+    q: FloatArray
+    v: FloatArray
+    xi: FloatArray
+    seg: IntArray
+    aux: FloatArray | None
+    w: FloatArray | None
+    tau: FloatArray | None
 
 
 __all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "finite"]

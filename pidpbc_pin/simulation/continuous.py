@@ -20,26 +20,31 @@ from typing import TYPE_CHECKING, TypedDict, cast
 
 import numpy as np
 
-from .._lazy import LazyModule
+from .._lazy import LazyModule, lazy_type
 from .closed_loop import ClosedLoop, Monitor, Stop
 
 #: the package's DOP853, imported (with Numba) when a run first needs it
 _dop853 = LazyModule("pidpbc_pin.simulation.dop853")
 
+# scipy.integrate is imported when a run starts, not with the engine
 if TYPE_CHECKING:
     from scipy.integrate import DenseOutput, OdeSolver
+else:
+    DenseOutput = lazy_type("scipy.integrate", "DenseOutput")
+    OdeSolver = lazy_type("scipy.integrate", "OdeSolver")
 
-    class SolverOptions(TypedDict):
-        """What :func:`solver_options` gives :func:`integrate`."""
 
-        cls: type[OdeSolver]
-        method: str
-        rtol: float
-        atol: float
-        max_step: float
-        max_steps: int | None
-        budget: list[float]  # the steps left, shared by the segments of a run
-        t_final: float  # the run's end [s] (the pace check projects the steps to it)
+class SolverOptions(TypedDict):
+    """What :func:`solver_options` gives :func:`integrate`."""
+
+    cls: type[OdeSolver]
+    method: str
+    rtol: float
+    atol: float
+    max_step: float
+    max_steps: int | None
+    budget: list[float]  # the steps left, shared by the segments of a run
+    t_final: float  # the run's end [s] (the pace check projects the steps to it)
 
 
 __all__ = ["PACE_FACTOR", "PACE_STEPS", "integrate", "pace_stop", "run_continuous", "solver_class"]

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterable
-from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
+from ..protocols import SeedLike, TorqueLimits
+from ..robot import Robot
 from .assemble import assemble
 from .closed_loop import (
     ClosedLoop,
@@ -20,15 +22,9 @@ from .closed_loop import (
 )
 from .continuous import run_continuous
 from .options import Options, make_options
+from .protocol import Controller
 from .sampled import run_sampled
 from .trajectory import Trajectory
-
-if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
-
-    from ..protocols import SeedLike, TorqueLimits
-    from ..robot import Robot
-    from .protocol import Controller
 
 __all__ = ["ENGINES", "run_pinocchio", "simulate"]
 

@@ -52,15 +52,21 @@ import math
 import os
 import re
 import time
+import types
 import warnings
 import xml.etree.ElementTree as ET
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, SupportsFloat, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import _meshes
+from .._lazy import LazyModule
 from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
+from ..protocols import FloatArray
+from ..robot import Robot
 from .assemble import assemble
 from .closed_loop import (
     ClosedLoop,
@@ -71,20 +77,16 @@ from .closed_loop import (
     stop_message,
 )
 from .engine import ENGINES, simulate
+from .options import Options
+from .protocol import Controller
 from .sampled import _Ticker, _ticks
+from .trajectory import Trajectory
 
+# MuJoCo is imported by the first run on it (_import_mujoco says how to install it)
 if TYPE_CHECKING:
-    import types
-    from collections.abc import Callable, Iterable, Sequence
-
     import mujoco
-    from numpy.typing import ArrayLike
-
-    from ..protocols import FloatArray
-    from ..robot import Robot
-    from .options import Options
-    from .protocol import Controller
-    from .trajectory import Trajectory
+else:
+    mujoco = LazyModule("mujoco", hint="pip install 'pidpbc_pin[mujoco]'")
 
 __all__ = ["MeshWarning", "MujocoPlant", "run_mujoco", "simulate_mujoco"]
 

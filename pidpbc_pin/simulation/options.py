@@ -21,23 +21,19 @@ import math
 import warnings
 from collections.abc import Callable, Iterable, Sequence, Sized
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol, SupportsFloat, TypedDict, cast
+from typing import Any, Protocol, SupportsFloat, TypedDict, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import validation
 from ..errors import ConfigurationError, JointLimitWarning, SimulationError
-from .protocol import check_controller
+from ..protocols import FloatArray
+from ..robot import Robot
+from .protocol import Controller, SupportsForms, SupportsSetpoints, check_controller
 
-if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
-
-    from ..protocols import FloatArray
-    from ..robot import Robot
-    from .protocol import Controller, SupportsForms, SupportsSetpoints
-
-    #: A disturbance ``d(t)`` (m,) [N] or [N m]
-    _DisturbanceFunction = Callable[[float], ArrayLike]
+#: A disturbance ``d(t)`` (m,) [N] or [N m]
+_DisturbanceFunction = Callable[[float], ArrayLike]
 
 __all__ = [
     "MAX_FIXED_STEP",

@@ -19,21 +19,18 @@ disturbance [N] or [N m]. Velocity limits of the plant URDF are reported, never 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, cast
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from .. import law
+from ..protocols import FloatArray
+from ..robot import Robot
 
-if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
-
-    from ..protocols import FloatArray
-    from ..robot import Robot
-
-    #: A disturbance ``d(t)`` (m,) [N] or [N m]
-    _DisturbanceFunction = Callable[[float], ArrayLike]
+#: A disturbance ``d(t)`` (m,) [N] or [N m]
+_DisturbanceFunction = Callable[[float], ArrayLike]
 
 __all__ = ["Plant"]
 

@@ -28,18 +28,14 @@ required member is missing.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar, cast, runtime_checkable
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Protocol, TypeVar, cast, runtime_checkable
 
 import numpy as np
 
 from ..errors import ConfigurationError
-
-if TYPE_CHECKING:
-    from collections.abc import Mapping, Sequence
-
-    from ..protocols import FloatArray
-    from ..robot import Robot
+from ..protocols import FloatArray
+from ..robot import Robot
 
 __all__ = [
     "REQUIRED_MEMBERS",

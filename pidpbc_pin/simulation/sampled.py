@@ -13,24 +13,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, cast
+from typing import cast
 
 import numpy as np
 import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from .._lazy import LazyModule
 from ..errors import GainError, PidPbcError
+from ..protocols import FloatArray
 from .closed_loop import ClosedLoop, NonFinite, Stop, finite
 from .options import MAX_FIXED_STEP, fmt
+from .protocol import Controller, SupportsStop
 
 #: the RK4 arithmetic, compiled: imports Numba, so it loads with the first fast step
 _rk4 = LazyModule("pidpbc_pin._kernels_numba")
-
-if TYPE_CHECKING:
-    from numpy.typing import ArrayLike
-
-    from ..protocols import FloatArray
-    from .protocol import Controller, SupportsStop
 
 __all__ = ["MAX_FIXED_STEP", "run_sampled"]
 

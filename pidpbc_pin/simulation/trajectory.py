@@ -24,14 +24,17 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from .._files import atomic_write, check_output_path, read_npz
+from .._lazy import LazyModule
 from ..errors import ConfigurationError, ExtraUnavailable
+from ..protocols import FloatArray
+from .protocol import Controller
 
 if TYPE_CHECKING:
     import pandas as pd
     import xarray as xr
-
-    from ..protocols import FloatArray
-    from .protocol import Controller
+else:
+    pd = LazyModule("pandas", hint="pip install 'pidpbc_pin[pandas]'")
+    xr = LazyModule("xarray", hint="pip install 'pidpbc_pin[xarray]'")
 
 __all__ = [
     "CONVERGENCE_Q_TOL",
