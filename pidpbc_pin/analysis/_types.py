@@ -16,12 +16,12 @@ from ..protocols import DomainLike  # one alias of the configuration box as give
 __all__ = ["Box", "DomainLike", "GridLike", "NoiseLike"]
 
 #: A validated configuration box (lower, upper): two read-only float64 arrays (n,) [rad]/[m].
-Box: TypeAlias = "tuple[np.ndarray, np.ndarray]"
+Box: TypeAlias = tuple[np.ndarray, np.ndarray]
 
 #: The initial configurations of a basin map [rad]/[m]: ``{joint: values}`` over one or two
 #: coordinates (the others at q*), or an (N, n) array of configurations.
-GridLike: TypeAlias = "Mapping[str, ArrayLike] | ArrayLike"
+GridLike: TypeAlias = Mapping[str, ArrayLike] | ArrayLike
 
 #: Standard deviation of sensor noise: one number for q and qdot, or a pair
 #: (std_q [rad]/[m], std_qdot [rad/s]/[m/s]).
-NoiseLike: TypeAlias = "float | Sequence[float]"
+NoiseLike: TypeAlias = float | Sequence[float]

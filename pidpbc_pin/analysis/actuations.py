@@ -13,21 +13,17 @@ import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from .. import validation
-from ..assumptions import IN_CLASS, check_assumptions
+from ..assumptions import IN_CLASS, AssumptionReport, check_assumptions
 from ..errors import ActuationError, ConfigurationError, PidPbcError
 from ..models import bundled_models, load_model
+from ..protocols import SeedLike
 from ..reports import Result, Table, jsonable
 from ..robot import Robot
-
-if TYPE_CHECKING:
-    from ..assumptions import AssumptionReport
-    from ..protocols import SeedLike
-    from ..robot import Robot
 
 __all__ = ["MAX_SUBSETS", "ActuationChoice", "ActuationTable", "find_actuations"]
 

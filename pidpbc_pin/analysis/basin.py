@@ -30,13 +30,16 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import validation
-from .._lazy import LazyModule
-from ..batch import simulate_many
+from .._lazy import LazyModule, lazy_type
+from ..batch import Backend, simulate_many
 from ..errors import ActuationError, ConfigurationError
 from ..reports import Result
+from ..simulation import Controller
 from ._types import GridLike
+from .region import RegionEstimate
 
 #: the plots, for the deprecated :meth:`BasinMap.plot` only (removed next release): loaded
 #: on its first call, never by the analysis itself
@@ -46,11 +49,11 @@ if TYPE_CHECKING:
     import pandas as pd
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure, SubFigure
-    from numpy.typing import ArrayLike
-
-    from ..batch import Backend
-    from ..simulation import Controller
-    from .region import RegionEstimate
+else:
+    pd = LazyModule("pandas", hint="pip install 'pidpbc_pin[pandas]'")
+    Axes = lazy_type("matplotlib.axes", "Axes")
+    Figure = lazy_type("matplotlib.figure", "Figure")
+    SubFigure = lazy_type("matplotlib.figure", "SubFigure")
 
 __all__ = ["BASIN_OUTCOMES", "MAX_GRID_POINTS", "BasinMap", "basin_map"]
 

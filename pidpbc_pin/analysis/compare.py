@@ -31,22 +31,28 @@ from typing import TYPE_CHECKING, Any, TypedDict, cast
 import numpy as np
 
 from .. import _progress, validation
+from .._lazy import LazyModule
 from ..batch import simulate_many
 from ..errors import ConfigurationError, PidPbcError
 from ..models import MODELS, load_model, urdf_path
+from ..protocols import RobotLike, TrajectoryLike
 from ..reports import Result, Table
 from ..robot import Robot
-from ..simulation import CONVERGENCE_Q_TOL, CONVERGENCE_V_TOL, SETTLE_FRACTION
+from ..simulation import (
+    CONVERGENCE_Q_TOL,
+    CONVERGENCE_V_TOL,
+    SETTLE_FRACTION,
+    Controller,
+    Trajectory,
+)
 from ._types import DomainLike, GridLike, NoiseLike
 from .basin import BasinMap, basin_map
 from .region import RegionEstimate, region_of_attraction
 
 if TYPE_CHECKING:
     import pandas as pd
-
-    from ..protocols import RobotLike, TrajectoryLike
-    from ..robot import Robot
-    from ..simulation import Controller, Trajectory
+else:
+    pd = LazyModule("pandas", hint="pip install 'pidpbc_pin[pandas]'")
 
 #: The keywords of one robustness run's ``simulate`` call (``plant=``, ``torque_limits=``...).
 _Options = dict[str, object]

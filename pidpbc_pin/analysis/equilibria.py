@@ -38,21 +38,18 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, overload
+from typing import overload
 
 import numpy as np
+from numpy.typing import ArrayLike, DTypeLike
 
 from .. import _equilibrium, validation
 from .._equilibrium import DEDUP_TOL, Search, Stationary
 from ..controller import EQUILIBRIUM_TOLERANCE, ROOT_XTOL
 from ..errors import ConfigurationError, EquilibriumError, full_precision
+from ..protocols import FloatArray
 from ..reports import Result, Table, domain_text
 from ..robot import Robot
-
-if TYPE_CHECKING:
-    from numpy.typing import ArrayLike, DTypeLike
-
-    from ..protocols import FloatArray
 
 __all__ = ["Equilibrium", "EquilibriumTable", "equilibria", "nearest_equilibrium"]
 

@@ -32,9 +32,10 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _kernels, law
-from .._lazy import LazyModule
+from .._lazy import LazyModule, lazy_type
 from ..errors import ConfigurationError, GainError, UnstabilisableError
 from ..iosys import controller_iosystem
+from ..protocols import FloatArray
 from ..robot import Robot
 from .linearize import Linearization, linearize
 
@@ -43,8 +44,8 @@ _linalg = LazyModule("scipy.linalg")
 
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
-
-    from ..protocols import FloatArray
+else:
+    NonlinearIOSystem = lazy_type("control", "NonlinearIOSystem")
 
 __all__ = ["LQR", "UnstabilisableError", "bryson_weights"]
 

@@ -42,7 +42,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -50,14 +50,11 @@ from numpy.typing import ArrayLike
 from .. import _progress, law, validation
 from ..controller import PIDPBC
 from ..errors import ConfigurationError, PidPbcError
+from ..protocols import SeedLike
 from ..reports import Result, domain_text, evidence, evidence_text
+from ..robot import Robot
+from ..simulation import Controller
 from ._types import Box, DomainLike
-
-if TYPE_CHECKING:
-    from ..controller import PIDPBC
-    from ..protocols import SeedLike
-    from ..robot import Robot
-    from ..simulation import Controller
 
 __all__ = [
     "MD_TOLERANCE",

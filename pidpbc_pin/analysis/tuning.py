@@ -31,18 +31,19 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _progress, validation
-from ..assumptions import check_assumptions, energy_scale
-from ..controller import PIDPBC, Gains
+from ..assumptions import AssumptionReport, check_assumptions, energy_scale
+from ..controller import PIDPBC, GainReport, Gains
 from ..errors import ConfigurationError, GainError, PidPbcError
+from ..protocols import SeedLike
 from ..reports import Result, domain_text, evidence
 from ..robot import Robot
-from ..simulation import simulate
+from ..simulation import Controller, simulate
 from ._types import DomainLike
 from .region import (
     DET_MARGIN,
@@ -56,13 +57,6 @@ from .region import (
     region_of_attraction,
     torque_limit,
 )
-
-if TYPE_CHECKING:
-    from ..assumptions import AssumptionReport
-    from ..controller import PIDPBC, GainReport, Gains
-    from ..protocols import SeedLike
-    from ..robot import Robot
-    from ..simulation import Controller
 
 #: A gain as :class:`~pidpbc_pin.Gains` holds it: a number or an (m, m) matrix.
 GainValue = float | np.ndarray
