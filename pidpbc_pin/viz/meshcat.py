@@ -42,14 +42,18 @@ import os
 import re
 import sys
 import time
+import types
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeAlias, TypedDict, cast
 
 import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
 
 from .._files import atomic_write, check_output_path
+from .._lazy import lazy_type
 from ..errors import (
     ConfigurationError,
     FrameBudgetWarning,
@@ -57,21 +61,21 @@ from ..errors import (
     NotSelfContained,
     PidPbcError,
 )
+from ..protocols import FloatArray, TrajectoryLike
 from ..robot import Robot
 from ..validation import number, vector
 
+# meshcat, its viewer and IPython are imported by the first function that needs them
 if TYPE_CHECKING:
-    import types
-
-    import pinocchio as pin
     from IPython.display import HTML
     from meshcat.animation import Animation
     from meshcat.visualizer import Visualizer
-    from numpy.typing import ArrayLike
     from pinocchio.visualize import MeshcatVisualizer
-
-    from ..protocols import FloatArray, TrajectoryLike
-    from ..robot import Robot
+else:
+    HTML = lazy_type("IPython.display", "HTML")
+    Animation = lazy_type("meshcat.animation", "Animation")
+    Visualizer = lazy_type("meshcat.visualizer", "Visualizer")
+    MeshcatVisualizer = lazy_type("pinocchio.visualize", "MeshcatVisualizer")
 
 __all__ = [
     "CameraView",

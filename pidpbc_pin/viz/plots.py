@@ -43,22 +43,27 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .. import validation
 from .._files import atomic_write, check_output_path
+from .._lazy import lazy_type
 from ..analysis.basin import BASIN_OUTCOMES, BasinMap
+from ..analysis.region import RegionEstimate
 from ..errors import ConfigurationError
+from ..protocols import FloatArray, IntArray, TrajectoryLike
 from ..robot import Robot
 from ..validation import number
 
+# matplotlib is imported by the first figure drawn
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure, FigureBase, SubFigure
-    from numpy.typing import NDArray
-
-    from ..analysis.region import RegionEstimate
-    from ..protocols import FloatArray, IntArray, TrajectoryLike
-    from ..robot import Robot
+else:
+    Axes = lazy_type("matplotlib.axes", "Axes")
+    Figure = lazy_type("matplotlib.figure", "Figure")
+    FigureBase = lazy_type("matplotlib.figure", "FigureBase")
+    SubFigure = lazy_type("matplotlib.figure", "SubFigure")
 
 __all__ = [
     "plot_basin",
