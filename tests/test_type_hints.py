@@ -122,50 +122,88 @@ def test_the_walk_finds_the_public_api():
 def test_get_type_hints_resolves_on_the_whole_public_api():
     api = _public_api()
     failures = _failures(api)
+    if sys.version_info < (3, 11):  # a forward reference (lazy_type) joins unions from 3.11
+        failures = [f for f in failures if not ("for |:" in f and "ForwardRef" in f)]
     assert not failures, f"{len(failures)} of {len(api)} fail:\n" + "\n".join(failures)
 
 
 def test_a_hint_is_the_real_type():
     """Resolved names are the classes themselves, not strings or stand-ins."""
-    import control
+    control = pytest.importorskip("control", reason="python-control is not installed")
+    pd = pytest.importorskip("pandas", reason="pandas is not installed")
     import matplotlib.axes
+    import numpy as np
     import numpy.typing as npt
-    import pandas as pd
 
     from pidpbc_pin.protocols import FloatArray
     from pidpbc_pin.viz import plots
 
     hints = typing.get_type_hints(pp.Robot.mass_matrix)
     assert hints["q"] is npt.ArrayLike and hints["return"] == FloatArray
+    seed = typing.get_type_hints(pp.check_assumptions)["seed"]
+    assert set(typing.get_args(seed)) == {
+        int,
+        np.integer[typing.Any],
+        np.random.Generator,
+        np.random.SeedSequence,
+        type(None),
+    }, seed
     assert typing.get_type_hints(pp.Trajectory.to_pandas)["return"] is pd.DataFrame
     assert typing.get_type_hints(pp.PIDPBC.to_iosystem)["return"] is control.NonlinearIOSystem
-    ax = typing.get_type_hints(plots.plot_positions)["ax"]
-    assert matplotlib.axes.Axes in typing.get_args(ax), ax
+    if sys.version_info >= (3, 11):  # a forward reference joins unions from 3.11
+        ax = typing.get_type_hints(plots.plot_basin)["ax"]
+        assert ax == (matplotlib.axes.Axes | None), ax
+
+
+#: Optional or slow dependencies the annotations name: importing the package imports none of
+#: them (resolving a hint that names one does).
+LAZY_DEPENDENCIES = (
+    "pandas",
+    "xarray",
+    "control",
+    "dask",
+    "matplotlib",
+    "meshcat",
+    "IPython",
+    "mujoco",
+    "scipy.integrate",
+    "numpy.random",
+)
+
+
+def _python(code: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
 
 
 def test_import_stays_lazy_and_hints_import_what_they_name():
-    """``import pidpbc_pin`` and its lazy modules import no optional package, and resolving
-    a hint that names one imports it then (not before)."""
+    """Importing the package and its layers (every lazy name of ``pidpbc_pin`` loaded) imports
+    no optional dependency; resolving a hint that names one imports that one (and what it
+    imports itself: python-control imports matplotlib), not the others."""
     code = (
         "import sys, typing\n"
         "import pidpbc_pin as pp\n"
-        "from pidpbc_pin.simulation import Trajectory\n"
-        "heavy = ('pandas', 'xarray', 'control', 'matplotlib', 'meshcat')\n"
-        "assert not [m for m in heavy if m in sys.modules], [m for m in heavy if m in sys.modules]\n"
-        "hint = typing.get_type_hints(Trajectory.to_pandas)['return']\n"
-        "assert 'pandas' in sys.modules and hint is sys.modules['pandas'].DataFrame\n"
-        "assert 'xarray' not in sys.modules\n"
+        "import pidpbc_pin.analysis, pidpbc_pin.batch, pidpbc_pin.cli, pidpbc_pin.iosys\n"
+        "import pidpbc_pin.viz.meshcat, pidpbc_pin.viz.plots\n"
+        "[getattr(pp, name) for name in pp.__all__]\n"
+        f"lazy = {LAZY_DEPENDENCIES!r}\n"
+        "loaded = [m for m in lazy if m in sys.modules]\n"
+        "assert not loaded, loaded\n"
+        "hint = typing.get_type_hints(pp.Trajectory.to_pandas)['return']\n"
+        "assert hint is sys.modules['pandas'].DataFrame, hint\n"
+        "hint = typing.get_type_hints(pp.PIDPBC.to_iosystem)['return']\n"
+        "assert hint is sys.modules['control'].NonlinearIOSystem, hint\n"
+        "assert 'xarray' not in sys.modules and 'mujoco' not in sys.modules\n"
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    run = _python(code)
     assert run.returncode == 0, run.stderr
 
 
 def test_a_missing_optional_package_is_named():
-    """Without pandas, the hint that names it fails with an ImportError naming pandas (the
-    package itself still imports, and every other hint of the class resolves)."""
+    """Without pandas the package imports and the hints that do not name pandas resolve; the
+    one that does raises an ImportError naming it (not a NameError)."""
     code = (
         "import sys, typing\n"
-        "sys.modules['pandas'] = None\n"
+        "sys.modules['pandas'] = None\n"  # makes `import pandas` fail
         "from pidpbc_pin.simulation import Trajectory\n"
         "typing.get_type_hints(Trajectory)\n"
         "typing.get_type_hints(Trajectory.columns)\n"
@@ -176,7 +214,36 @@ def test_a_missing_optional_package_is_named():
         "else:\n"
         "    raise AssertionError('resolved without pandas')\n"
     )
-    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    run = _python(code)
+    assert run.returncode == 0, run.stderr
+
+
+def test_lazy_type_imports_its_module_when_resolved():
+    """``lazy_type`` names a class without importing its module; ``get_type_hints`` gives the
+    class itself, inside unions and generics too; a missing module is named."""
+    code = (
+        "import sys, typing\n"
+        "from pidpbc_pin._lazy import lazy_type\n"
+        "Wave = lazy_type('wave', 'Wave_read')\n"
+        "Missing = lazy_type('pidpbc_pin_no_such_module', 'Thing')\n"
+        "def f(a: 'Wave', b: 'list[Wave]', c: 'type[Wave]') -> 'Wave': ...\n"
+        "def g(a: 'Missing') -> None: ...\n"
+        "assert 'wave' not in sys.modules\n"
+        "hints = typing.get_type_hints(f)\n"
+        "import wave\n"
+        "assert hints == {'a': wave.Wave_read, 'b': list[wave.Wave_read],\n"
+        "                 'c': type[wave.Wave_read], 'return': wave.Wave_read}, hints\n"
+        "if sys.version_info >= (3, 11):  # a forward reference joins unions from 3.11\n"
+        "    def h(a: 'Wave | None') -> None: ...\n"
+        "    assert typing.get_type_hints(h)['a'] == typing.Optional[wave.Wave_read]\n"
+        "try:\n"
+        "    typing.get_type_hints(g)\n"
+        "except ModuleNotFoundError as exc:\n"
+        "    assert 'pidpbc_pin_no_such_module' in str(exc), exc\n"
+        "else:\n"
+        "    raise AssertionError('a missing module resolved')\n"
+    )
+    run = _python(code)
     assert run.returncode == 0, run.stderr
 
 
