@@ -22,6 +22,8 @@ import shutil
 import sys
 from pathlib import Path
 
+import sphinx.util.inspect
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 # Document the package of this checkout, whatever copy the environment has installed.
@@ -148,6 +150,39 @@ nb_ipywidgets_js: dict[str, dict[str, str]] = {}
 
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
+# The signatures name the type aliases (numpy's and the library's) as written: resolved, which
+# typing.get_type_hints now does, they would print as the unions they stand for (numpy's
+# ArrayLike alone is eight private types).
+autodoc_type_aliases = {
+    name: name
+    for name in (
+        "_DisturbanceFunction",
+        "ArrayLike",
+        "DTypeLike",
+        "FloatArray",
+        "IntArray",
+        "ComplexArray",
+        "DomainLike",
+        "SeedLike",
+        "TorqueLimits",
+        "TorqueLimitsLike",
+        "SpringSpec",
+        "Backend",
+        "Keywords",
+        "Disturbance",
+        "GridLike",
+        "NoiseLike",
+        "Box",
+        "GainValue",
+        "CameraSpec",
+        "Rows",
+        "StrPath",
+        "ModelParams",
+    )
+}
+# Sphinx prints an alias by name at the top of an annotation, and by its repr inside a union
+# or a generic ("TypeAliasForwardRef('FloatArray') | None"): the repr is the name.
+sphinx.util.inspect.TypeAliasForwardRef.__repr__ = lambda self: str(self.name)
 # Each object is documented once, in the module that defines it (the packages' __all__
 # re-export names from their submodules and from errors.py).
 autodoc_default_options = {"members": True, "show-inheritance": True, "ignore-module-all": True}
