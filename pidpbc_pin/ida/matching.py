@@ -103,10 +103,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
+from .._lazy import LazyModule
 from ..errors import IdaPbcError
 from ..robot import Robot
+
+#: scipy.integrate, imported by the first solve (``pp.IDAPBC`` does not pay for it on access)
+integrate = LazyModule("scipy.integrate")
 
 __all__ = [
     "MatchingTable",
@@ -447,7 +450,7 @@ def solve(
             ends.append(s0)
             sols.append(None)
             continue
-        sol = solve_ivp(
+        sol = integrate.solve_ivp(
             rhs,
             (s0, end),
             y0,
