@@ -500,7 +500,7 @@ def _pole_text(pole: complex) -> str:
 
 class JointLimitWarning(PidPbcWarning):
     """An initial state or set point outside the URDF joint limits, simulated because the
-    caller asked (``simulate(..., joint_limits="warn")``)."""
+    caller asked (``simulate(..., physics=Physics(joint_limits="warn"))``)."""
 
 
 class MeshWarning(PidPbcWarning):

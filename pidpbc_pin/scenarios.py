@@ -90,7 +90,7 @@ class Scenario:
 
     def simulate(self, controller: Controller, **options: Any) -> Trajectory:
         """``simulate(controller, q0, v0, t_final, setpoints)`` with the scenario's values;
-        ``options`` go to :func:`pidpbc_pin.simulate` (``n_out``, ``engine``, ...).
+        ``options`` go to :func:`pidpbc_pin.simulate` (``solver=Solver(n_out=...)``, ``engine``, ...).
 
         ``controller`` is anything the engine accepts (:class:`pidpbc_pin.Controller`)."""
         return simulate(
