@@ -15,7 +15,7 @@ if TYPE_CHECKING:
     import numpy as np
     from numpy.typing import ArrayLike
 
-    from .protocols import FloatArray
+    from .protocols import ComplexArray, FloatArray
     from .robot import Robot
 
 __all__ = ["GainsLike", "PidPbcLike"]
@@ -93,6 +93,14 @@ class PidPbcLike(Protocol):
     def filter_b(self) -> float: ...
 
     def nonlinear_gain(self, q: ArrayLike) -> FloatArray: ...
+
+    def det_gain(self, q: ArrayLike) -> float: ...
+
+    def desired_inertia(self, q: ArrayLike) -> FloatArray: ...
+
+    def desired_potential(self, q: ArrayLike) -> float: ...
+
+    def poles(self) -> ComplexArray: ...
 
     @property
     def plain_sampled_update(self) -> bool: ...

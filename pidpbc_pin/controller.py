@@ -41,51 +41,36 @@ by that constant so that the closed loop still regulates to exactly :math:`q^\\s
 
 from __future__ import annotations
 
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal, cast
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-import pinocchio as pin
+from numpy.typing import ArrayLike
 
-from . import _equilibrium, _kernels, law, validation
-from ._diagnostics import SignalBatch, pidpbc_diagnostics
+from . import _equilibrium, law, validation
+from . import gains as gain_checks
+from ._engine_adapter import EngineAdapter
 from ._equilibrium import EQUILIBRIUM_TOLERANCE
-from .assumptions import check_assumptions
+from ._pidpbc_like import PidPbcLike
+from .assumptions import AssumptionReport, check_assumptions
 from .discrete import DiscretePIDPBC
 from .errors import (
     ConfigurationError,
     EquilibriumError,
     GainError,
-    GainWarning,
     NotInClassError,
-    PidPbcError,
     full_precision,
 )
+from .gains import A5_MARGIN, HESSIAN_RTOL, RHP_POLE_RTOL, VD_RTOL, GainReport
 from .iosys import controller_iosystem
 from .law import SINGULAR_GAIN_TOLERANCE
 from .linearization import Linearization, closed_loop_linearization
-from .reports import AssumptionResult, CheckReport
-from .robot import SCALE_FLOOR, Robot
+from .protocols import ComplexArray, DomainLike, FloatArray, SeedLike, TorqueLimits
+from .robot import Robot
 
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
-    from numpy.typing import ArrayLike
-
-    from .assumptions import AssumptionReport
-    from .discrete import TorqueLimits
-    from .protocols import ComplexArray, DomainLike, FloatArray
-
-    #: ``control_unchecked(q, v, xi) -> (tau, xi_dot)``
-    _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
-    #: ``field(x) -> (dx/dt, ok)`` of :meth:`PIDPBC.model_field`
-    _Field = Callable[[FloatArray], tuple[FloatArray, bool]]
-    #: ``law(q, v, z1_prev, T, y_prev) -> (tau_k, z1_k, y_k)`` of a sampled-data tick
-    _Tick = Callable[
-        [FloatArray, FloatArray, FloatArray, float, FloatArray | None],
-        tuple[FloatArray, FloatArray, FloatArray],
-    ]
 
 __all__ = [
     "A5_MARGIN",
@@ -97,6 +82,7 @@ __all__ = [
     "Gains",
     "HESSIAN_RTOL",
     "PIDPBC",
+    "RHP_POLE_RTOL",
     "ROOT_XTOL",
     "SINGULAR_GAIN_TOLERANCE",
     "VD_RTOL",
@@ -116,23 +102,6 @@ GAIN_SYMMETRY_RTOL = 1e-12
 #: K_P = 1e300 overflows at once (its square is inf) after minutes of a run that cannot
 #: progress.
 GAIN_BOUND = 1e50
-
-#: A5 in :meth:`PIDPBC.check_gains`: min |det K(q_u)| / |k_e|^m over the samples must exceed
-#: this margin.
-A5_MARGIN = 1e-6
-
-#: A7 in :meth:`PIDPBC.check_gains`: the Hessian of V_d at q* counts as positive definite
-#: when its smallest eigenvalue exceeds this fraction of its largest.
-HESSIAN_RTOL = 1e-12
-
-#: A7 in :meth:`PIDPBC.check_gains`: a sample with V_d(q) < V_d(q*) - VD_RTOL max(1, |V_d(q*)|)
-#: shows the minimum at q* to be only local (rounding is not counted).
-VD_RTOL = 1e-12
-
-#: On construction, a pole of the linearised closed loop counts as in the right half plane
-#: (a :class:`~pidpbc_pin.GainWarning`) when its real part exceeds this fraction of the
-#: largest pole modulus (at least 1 1/s): rounding of a pole on the imaginary axis is not.
-RHP_POLE_RTOL = 1e-9
 
 #: Number of seeded samples of the class check run on construction (A1-A4, A6, A8).
 CLASS_CHECK_SAMPLES = 64
@@ -197,6 +166,77 @@ def _scalar_gain(name: str, val: object) -> float:
             "overflow float64"
         )
     return fval
+
+
+def _resolve_q_star(
+    robot: Robot, q_star: object, guess: object, tol: float
+) -> tuple[FloatArray, str]:
+    """(q*, note) of :class:`PIDPBC`: the given q* checked by eq. (25) [nabvu1] (relative
+    tolerance ``tol``), or the root found for "nearest"."""
+    s = robot.s
+    if isinstance(q_star, str):
+        if q_star != "nearest":
+            try:
+                validation.state_vector(robot, q_star, "q_star")
+            except ConfigurationError as exc:
+                raise ConfigurationError(f"{exc}; the only string accepted is 'nearest'") from None
+        start = (
+            np.zeros(robot.n)
+            if guess is None
+            else validation.state_vector(robot, guess, "q_star_guess")
+        )
+        found = _nearest_equilibrium(robot, start, tol)
+        if found is None:
+            raise EquilibriumError(
+                "q_star='nearest': the root find of grad V_u(q_u) = 0 from q_u = "
+                f"{full_precision(start[:s])} did not converge to an assignable "
+                "equilibrium, nor did it from any start of the multi-start search within "
+                "the joint limits (pp.equilibria lists none); give another q_star_guess"
+            )
+        q = np.concatenate([found.q_u, start[s:]])
+        note = (
+            f"q* = nearest assignable equilibrium from the guess {full_precision(start)}: "
+            f"q* = {full_precision(q)}, {found.phrase} (|grad V_u(q_u*)| = "
+            f"{found.residual:.3g}, tolerance "
+            f"{tol * robot.gradient_scale():.3g})"
+        )
+        return q, note
+    if guess is not None:
+        raise ConfigurationError("q_star_guess is only used with q_star='nearest'")
+    q = validation.state_vector(robot, q_star, "q_star")
+    _check_equilibrium(robot, q, tol)
+    return q, "q* given"
+
+
+def _check_equilibrium(robot: Robot, q_star: FloatArray, tol: float) -> None:
+    """Eq. (25) [nabvu1] at q*, or the EquilibriumError naming the nearest assignable q*."""
+    s = robot.s
+    grad = robot.potential_gradient(q_star)[:s]
+    scale = robot.gradient_scale()
+    residual = float(np.linalg.norm(grad))
+    if residual <= tol * scale:
+        return
+    nearest = _nearest_equilibrium(robot, q_star, tol)
+    raise EquilibriumError(
+        f"q_u* = {full_precision(q_star[:s])} is not an assignable "
+        "equilibrium (Prop. 2 needs grad V_u(q_u*) = 0)",
+        residual=residual,
+        tolerance=tol * scale,
+        nearest=None if nearest is None else nearest.q_u,
+        q_a=q_star[s:],
+    )
+
+
+def _nearest_equilibrium(
+    robot: Robot, q_star: FloatArray, tol: float
+) -> _equilibrium.Stationary | None:
+    """The assignable q_u* nearest to q_star[:s] at q_a = q_star[s:]
+    (:func:`pidpbc_pin._equilibrium.nearest`: the root find from q_u*, ``hybr`` with the
+    analytical Hessian, and the seeded multi-start search of the joint limits), with its
+    type; ``None`` when no root meets the tolerance."""
+    tol_abs = tol * robot.gradient_scale()
+    found = _equilibrium.nearest(robot, q_star, tol_abs=tol_abs, xtol=ROOT_XTOL)
+    return None if found is None else found[0]
 
 
 @dataclass(frozen=True)
@@ -274,7 +314,7 @@ class Gains:
         return np.hstack([(self.ka - self.ku) * X, self.ka * np.eye(m)])
 
 
-class PIDPBC:
+class PIDPBC(EngineAdapter):
     """The PID-PBC of Romero et al. 2018 for a robot of the class.
 
     Args:
@@ -328,6 +368,8 @@ class PIDPBC:
             :meth:`check_gains` checks a domain.
     """
 
+    gains: Gains
+
     def __init__(
         self,
         robot: Robot,
@@ -354,11 +396,13 @@ class PIDPBC:
         self.report = _report
         if check_class:
             self.report = self.check_class()
-        q, self.equilibrium_note = self._resolve_q_star(q_star, q_star_guess)
+        q, self.equilibrium_note = _resolve_q_star(
+            self.robot, q_star, q_star_guess, self.equilibrium_tol
+        )
         self._assign_equilibrium(q)
         self._check_well_posed()
         if _gain_warning and _report is None:
-            self._warn_if_not_stabilising()
+            gain_checks.warn_if_not_stabilising(self)
 
     def _set_arguments(
         self,
@@ -440,50 +484,6 @@ class PIDPBC:
                 "equilibrium (A5 fails); change ke, ka, ku or KD"
             )
 
-    def _warn_if_not_stabilising(self) -> None:
-        """Step 5 of a public construction: A5 and A7 at q* and the poles of the linearised
-        loop (a :class:`~pidpbc_pin.GainWarning` naming what fails).
-
-        At q* only, about 0.4 ms: A5 as in :meth:`check_gains` (exact derivative;
-        :math:`|\\det K(q_u^\\star)| / |k_e|^m >` :data:`A5_MARGIN`); A7 as there (the
-        smallest eigenvalue of :math:`M_d(q^\\star)` over its largest > 0, the Hessian of
-        :math:`V_d` at q* positive definite within :data:`HESSIAN_RTOL`); and the rightmost
-        of :meth:`poles` against :data:`RHP_POLE_RTOL`. Internal constructions (the tuner's
-        candidates, :meth:`with_setpoint`, i.e. any made with the class report passed in)
-        skip it: they neither pay for it nor warn.
-        """
-        reasons: list[tuple[str, str]] = []
-        if self.derivative == "exact":  # _a5's margin at the one sample q*
-            margin = abs(self.det_gain(self.q_star)) / abs(self.gains.ke) ** self._m
-            if not margin > A5_MARGIN:
-                reasons.append(("A5", f"|det K(q_u*)|/|ke|^m = {margin:.3g} <= {A5_MARGIN:g}"))
-        w_md = np.linalg.eigvalsh(self.desired_inertia(self.q_star))
-        if not w_md[0] / max(abs(w_md[-1]), SCALE_FLOOR) > 0:
-            reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
-        w_h = np.linalg.eigvalsh(_vd_hessian(self))
-        if not w_h[0] / max(abs(w_h[-1]), SCALE_FLOOR) > HESSIAN_RTOL:
-            reasons.append(
-                (
-                    "A7",
-                    f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an "
-                    "isolated minimum of V_d",
-                )
-            )
-        pole = None
-        try:
-            poles = self.poles()
-        except (PidPbcError, np.linalg.LinAlgError):  # no linearisation: nothing to add
-            poles = np.zeros(0, dtype=complex)
-        if poles.size:
-            top = complex(poles[int(np.argmax(poles.real))])
-            if top.real > RHP_POLE_RTOL * max(1.0, float(np.abs(poles).max())):
-                pole = top
-        if reasons or pole is not None:
-            warnings.warn(
-                GainWarning([a for a, _ in reasons], [r for _, r in reasons], pole, repr(self)),
-                stacklevel=3,
-            )
-
     @property
     def coupling_potential_star(self) -> FloatArray:
         """:math:`V_N(q_u^\\star)` (m,), read-only: the constant of eq. (24) [z11] at the set
@@ -544,73 +544,6 @@ class PIDPBC:
                 "V_a(q_a); use cancel_potential=True",
             )
         return report
-
-    def _resolve_q_star(self, q_star: object, guess: object) -> tuple[FloatArray, str]:
-        """(q*, note): the given q* checked by eq. (25) [nabvu1], or the root found for
-        "nearest"."""
-        robot = self.robot
-        s = robot.s
-        if isinstance(q_star, str):
-            if q_star != "nearest":
-                try:
-                    validation.state_vector(robot, q_star, "q_star")
-                except ConfigurationError as exc:
-                    raise ConfigurationError(
-                        f"{exc}; the only string accepted is 'nearest'"
-                    ) from None
-            start = (
-                np.zeros(robot.n)
-                if guess is None
-                else validation.state_vector(robot, guess, "q_star_guess")
-            )
-            found = self._nearest_equilibrium(start)
-            if found is None:
-                raise EquilibriumError(
-                    "q_star='nearest': the root find of grad V_u(q_u) = 0 from q_u = "
-                    f"{full_precision(start[:s])} did not converge to an assignable "
-                    "equilibrium, nor did it from any start of the multi-start search within "
-                    "the joint limits (pp.equilibria lists none); give another q_star_guess"
-                )
-            q = np.concatenate([found.q_u, start[s:]])
-            note = (
-                f"q* = nearest assignable equilibrium from the guess {full_precision(start)}: "
-                f"q* = {full_precision(q)}, {found.phrase} (|grad V_u(q_u*)| = "
-                f"{found.residual:.3g}, tolerance "
-                f"{self.equilibrium_tol * self.robot.gradient_scale():.3g})"
-            )
-            return q, note
-        if guess is not None:
-            raise ConfigurationError("q_star_guess is only used with q_star='nearest'")
-        q = validation.state_vector(robot, q_star, "q_star")
-        self._check_equilibrium(q)
-        return q, "q* given"
-
-    def _check_equilibrium(self, q_star: FloatArray) -> None:
-        robot = self.robot
-        s = robot.s
-        grad = robot.potential_gradient(q_star)[:s]
-        scale = self.robot.gradient_scale()
-        residual = float(np.linalg.norm(grad))
-        if residual <= self.equilibrium_tol * scale:
-            return
-        nearest = self._nearest_equilibrium(q_star)
-        raise EquilibriumError(
-            f"q_u* = {full_precision(q_star[:s])} is not an assignable "
-            "equilibrium (Prop. 2 needs grad V_u(q_u*) = 0)",
-            residual=residual,
-            tolerance=self.equilibrium_tol * scale,
-            nearest=None if nearest is None else nearest.q_u,
-            q_a=q_star[s:],
-        )
-
-    def _nearest_equilibrium(self, q_star: FloatArray) -> _equilibrium.Stationary | None:
-        """The assignable q_u* nearest to q_star[:s] at q_a = q_star[s:]
-        (:func:`pidpbc_pin._equilibrium.nearest`: the root find from q_u*, ``hybr`` with the
-        analytical Hessian, and the seeded multi-start search of the joint limits), with its
-        type; ``None`` when no root meets the tolerance."""
-        tol_abs = self.equilibrium_tol * self.robot.gradient_scale()
-        found = _equilibrium.nearest(self.robot, q_star, tol_abs=tol_abs, xtol=ROOT_XTOL)
-        return None if found is None else found[0]
 
     # ------------------------------------------------------------------ dynamic terms
     def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
@@ -716,25 +649,6 @@ class PIDPBC:
             f"(det K = {detK:.3g}): A5 fails there"
         )
 
-    def evaluate(
-        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
-    ) -> tuple[np.ndarray, np.ndarray, float]:
-        """(tau, y_d, det K) in one pass over the dynamics: what a simulator needs each step.
-
-        det K is ``nan`` for the filtered derivative (no K to invert).
-        """
-        robot = self.robot
-        q = robot.check_vector(q)
-        v = robot.check_vector(v, "v")
-        z1 = robot.check_vector(np.atleast_1d(z1), "z1", self._m)
-        if self.derivative == "filtered":
-            z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
-            tau = self._torque_filtered(q, v, z1, z2)
-            return tau, self.y_d(q, v), float("nan")
-        tau, detK, yd = self._torque_exact(q, v, z1)
-        self.check_det(q, detK)
-        return tau, yd, float(detK)
-
     def _torque_exact(
         self, q: np.ndarray, v: np.ndarray, z1: np.ndarray
     ) -> tuple[np.ndarray, float, np.ndarray]:
@@ -743,18 +657,6 @@ class PIDPBC:
         Mu, C, gp, spring = self.robot.pinocchio_terms(q, v)
         law.load()
         return law.torque(Mu, C, gp, spring, v, z1, self._P)
-
-    def controller_rates(
-        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
-    ) -> tuple[FloatArray, FloatArray | None]:
-        """(dz1/dt, dz2/dt): dz1/dt = y_d (eq. (11) [pidcon1]), dz2/dt = b (y_d - z2) (eq. (17)
-        [appdif])."""
-        yd = self.y_d(q, v)
-        if self.derivative == "filtered":
-            if z2 is None:
-                raise ConfigurationError("derivative='filtered' needs the filter state z2")
-            return yd, self.filter_b * (yd - np.asarray(z2, dtype=float))
-        return yd, None
 
     # ------------------------------------------------------------------ equilibrium assignment
     def initial_integrator(self, q: ArrayLike) -> FloatArray:
@@ -822,9 +724,11 @@ class PIDPBC:
         so that the integrator form keeps z1 = :meth:`initial_integrator` of the new
         controller (the static form needs no jump).
         """
-        new = self.with_setpoint(q_star_new)
-        s = self._s
-        g = self.gains
+        return self._z1_shift(self.with_setpoint(q_star_new))
+
+    def _z1_shift(self, new: PidPbcLike) -> FloatArray:
+        """:meth:`integrator_jump` to the controller ``new`` (also the engine's state_jump)."""
+        s, g = self._s, self.gains
         return (
             -g.ka * (new.q_star[s:] - self.q_star[s:])
             - (g.ka - g.ku) * (new.coupling_potential_star - self._VN_star)
@@ -906,526 +810,11 @@ class PIDPBC:
 
     # ------------------------------------------------------------------ gain conditions
     def check_gains(
-        self, samples: int = 256, domain: DomainLike = None, seed: int = 0
+        self, samples: int = 256, domain: DomainLike = None, seed: SeedLike = 0
     ) -> GainReport:
-        """Check A5, A7 and the sign condition of Lemma 1 on seeded samples of a domain.
-
-        * **A5**: det K(q_u) keeps one sign and stays away from 0: residual
-          :math:`\\min |\\det K| / |k_e|^m` must exceed the tolerance and det K must not change
-          sign (a sign change means a zero crossing on a connected domain).
-        * **A7**: M_d(q_u) > 0 on every sample (residual: smallest eigenvalue over largest) and
-          V_d with an isolated minimum at q*: the Hessian at q*,
-          :math:`k_e k_u \\nabla^2 V_u(q_u^\\star) \\oplus 0 + J^\\top K_I J` with
-          :math:`J = [(k_a-k_u) m_{aa}^{-1} m_{au}(q_u^\\star),\\; k_a I]`, positive definite, and
-          V_d(q) > V_d(q*) on every sample.
-        * **Lemma 1**: sign(k_e) = sign(k_a) = sign(k_u) (eq. (18) [sigcon]), which gives the
-          passivity (L2-stability) argument of Sec. 3.
-        * **filter** (``derivative="filtered"`` only): with :math:`e = y_d - z_2`,
-          :math:`\\dot e = -(bI + \\tfrac{a}{k_e}(K(q_u) - k_e I))\\, e + \\dots`, a fast mode
-          that decays only if :math:`\\min \\mathrm{Re\\,eig}(bI + \\tfrac{a}{k_e}(K - k_e I)) > 0`
-          (residual: that minimum over b). For a = b: K/k_e must have eigenvalues with
-          positive real parts, which the Sec. 6.2 gains (K < 0 < k_e) violate at every
-          bandwidth. A5 is reported but not required.
-
-        ``domain``: as for :func:`~pidpbc_pin.check_assumptions`; ``None`` (and the joints a
-        dict does not name) take the default box centred on q*
-        (:func:`~pidpbc_pin.validation.centred_domain`: [q*_i - pi, q*_i + pi] for a joint
-        without limits, so that a q* just past pi lies inside).
-
-        Returns a :class:`GainReport` (the same form as the checker's report).
-
-        Raises:
-            ConfigurationError: invalid ``samples`` (at most
-                :data:`~pidpbc_pin.validation.MAX_SAMPLES`), ``domain`` or ``seed``.
-        """
-        robot = self.robot
-        samples = validation.samples(samples)
-        seed = validation.seed(seed)
-        box = validation.domain(robot, domain, centre=self.q_star)
-        qs = np.random.default_rng(seed).uniform(box[0], box[1], size=(samples, robot.n))
-        results = [_a5(self, qs)]
-        if self.derivative == "filtered":
-            results.append(_filter(self, qs))
-        results += [_a7(self, qs), _lemma1(self.gains)]
-        return GainReport(
-            results=tuple(results),
-            samples=len(qs),
-            seed=seed,
-            domain=box,
-            robot_name=robot.name,
-            coordinate_names=robot.coordinate_names,
-            controller=repr(self),
-        )
-
-    # ------------------------------------------------------------------ the engine's protocol
-    #: how the integrator enters the law in simulations: ``"integrator"`` (z1 integrated,
-    #: eq. (11) [pidcon1]) or ``"static"`` (z1 of eq. (24) [z11] from q); see :meth:`with_form`.
-    form: str = "integrator"
-    #: name of the stop condition of :meth:`stop_margin` (the engine's ``Trajectory.status``).
-    stop_name = "det K(q_u)"
-    stop_reason = "the control law (eq. (14) [bark]) becomes singular (A5 fails along the motion)"
-
-    def __getstate__(self) -> dict[str, object]:
-        # the simulation caches (a closure, the last det K) are rebuilt after unpickling
-        state = dict(self.__dict__)
-        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast", "_field"):
-            state.pop(key, None)
-        return state
-
-    def with_form(self, form: str) -> PIDPBC:
-        """The same law with z1 integrated (``"integrator"``) or from eq. (24) [z11]
-        (``"static"``)."""
-        if form not in ("integrator", "static"):
-            raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
-        import copy
-
-        new = copy.copy(self)
-        # the caches are bound to the form
-        for key in ("_law", "_last_det", "control_unchecked", "_sampled_fast", "_field"):
-            new.__dict__.pop(key, None)
-        new.form = form
-        return new
-
-    @property
-    def stop_status(self) -> str | None:
-        """``"singular_gain"``; ``None`` for the filtered derivative, which inverts no K."""
-        return None if self.derivative == "filtered" else "singular_gain"
-
-    @property
-    def state_size(self) -> int:
-        """Size of xi: (z1[, z2]) in the integrator form, () or (z2) in the static form."""
-        k = self._m if self.form == "integrator" else 0
-        return k + (self._m if self.derivative == "filtered" else 0)
-
-    def initial_state(
-        self,
-        q0: ArrayLike,
-        v0: ArrayLike,
-        *,
-        z1: ArrayLike | None = None,
-        z2: ArrayLike | None = None,
-    ) -> FloatArray:
-        """xi(0): z1(0) of eq. (26) [z10] (or ``z1``) and z2(0) = y_d(0) (or ``z2``) as they
-        apply."""
-        robot, m = self.robot, self._m
-        parts = []
-        if self.form == "integrator":
-            if z1 is None:
-                parts.append(self.initial_integrator(q0))
-            else:
-                parts.append(robot.check_vector(np.atleast_1d(np.asarray(z1, float)), "z1_0", m))
-        elif z1 is not None:
-            raise ConfigurationError(
-                "z1_0 cannot be given with form='static': the static form sets z1 from q "
-                "(eq. (24) [z11])"
-            )
-        if self.derivative == "filtered":
-            if z2 is None:
-                z2_0 = self.initial_filter_state(q0, v0)
-                assert z2_0 is not None  # the filtered derivative has a filter state
-                parts.append(z2_0)
-            else:
-                parts.append(robot.check_vector(np.atleast_1d(np.asarray(z2, float)), "z2_0", m))
-        elif z2 is not None:
-            raise ConfigurationError("z2_0 is given but the controller uses derivative='exact'")
-        return np.concatenate(parts) if parts else np.zeros(0)
-
-    def _parts(self, q: FloatArray, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
-        m = self._m
-        if self.form == "integrator":
-            z1 = xi[:m]
-            z2 = xi[m:] if self.derivative == "filtered" else None
-        else:
-            z1 = self.initial_integrator(q)
-            z2 = xi if self.derivative == "filtered" else None
-        return z1, z2
-
-    def control(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
-        """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
-        (11) [pidcon1]), dz2/dt = b (y_d - z2) (eq. (17) [appdif])."""
-        if self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate:
-            robot = self.robot
-            return self.control_unchecked(
-                robot.check_vector(q),
-                robot.check_vector(v, "v"),
-                robot.check_vector(xi, "xi", self._m),
-            )
-        # evaluate checks what _parts slices out of xi
-        z1, z2 = self._parts(cast("FloatArray", q), cast("FloatArray", xi))
-        tau, yd, _ = self.evaluate(q, v, z1, z2)
-        if z2 is None:
-            return tau, (yd if self.form == "integrator" else np.zeros(0))
-        dz2 = self.filter_b * (yd - z2)
-        return tau, (np.concatenate([yd, dz2]) if self.form == "integrator" else dz2)
-
-    def control_unchecked(
-        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`control` for arguments the engine guarantees (finite float64 vectors of the
-        right sizes): the hot path of a simulation, the torque kernel once."""
-        law = self.__dict__.get("_law")
-        if law is None:
-            # the closure shadows this method on the instance from now on
-            law = self.__dict__["_law"] = self.__dict__["control_unchecked"] = self._make_law()
-        return law(q, v, xi)
-
-    def _make_law(self) -> _Law:
-        """The closure behind :meth:`control_unchecked`, with every lookup done once."""
-        if not (self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate):
-            return self.control
-        robot = self.robot
-        law.load()
-        kernel = law.torque
-        if robot.has_continuous_joints or robot.has_springs:
-
-            def checked_law(
-                q: np.ndarray, v: np.ndarray, xi: np.ndarray
-            ) -> tuple[FloatArray, FloatArray]:
-                tau, detK, yd = self._torque_exact(q, v, xi)
-                self.check_det(q, detK)
-                self._last_det = (q.copy(), detK)
-                return tau, yd
-
-            return checked_law
-        model, data, zero = robot.model, robot.data, self._zero_n
-        inv = robot.tangent_index
-        P, floor = self._P, self._det_floor
-        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
-        gravity = pin.computeGeneralizedGravity
-
-        def fast_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
-            qp, vp = (q, v) if inv is None else (q[inv], v[inv])
-            Mu = crba(model, data, qp)
-            C = coriolis(model, data, qp, vp)
-            tau, detK, yd = kernel(Mu, C, gravity(model, data, qp), zero, v, xi, P)
-            if not (abs(detK) > floor):  # also catches NaN
-                self._raise_singular(q, detK)
-            self._last_det = (q.copy(), detK)
-            return tau, yd
-
-        return fast_law
-
-    def model_field(self) -> _Field | None:
-        """The closed loop on the controller's own model as one compiled pass (cached):
-        ``field(x) -> (dx/dt, ok)`` for x = (q, qdot, z1) (2n + m,) in the paper's order,
-
-        .. math::
-
-            \\dot x = (\\dot q,\\; M^{-1}(G\\tau - C\\dot q - \\nabla V),\\; y_d),
-
-        with tau and y_d of eq. (14) [bark] and eq. (13) [yd1] from one call each of
-        ``pin.crba``, ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity``
-        (:func:`pidpbc_pin.law.field`); the acceleration solves with the M the law already holds
-        (:func:`pidpbc_pin.law.acceleration`), so no ``pin.aba``. ``ok`` is ``False`` where det
-        K(q_u) is not above :data:`SINGULAR_GAIN_TOLERANCE` |k_e|^m or an entry is not finite (the
-        engine then redoes the evaluation on its checked path, which names the cause).
-        Unchecked: x must be a float64 vector of that size (a non-finite one gives ``ok``
-        false). Like the robot's Pinocchio data, the field serves one thread at a time.
-        ``field.many(X) -> (dX/dt, ok)`` is the same at the rows of X (B, 2n + m): the
-        values of ``field`` row after row (:func:`pidpbc_pin.law.field_many`, the same
-        compiled steps), at less cost a row (the engine's dense output takes it).
-
-        ``None`` where it does not apply: springs or nq != nv, the static form,
-        the filtered derivative, or a subclass overriding :meth:`evaluate`.
-        """
-        field = self.__dict__.get("_field", False)
-        if field is False:
-            field = self.__dict__["_field"] = self._make_field()
-        return field
-
-    def _make_field(self) -> _Field | None:
-        robot = self.robot
-        if (
-            robot.has_continuous_joints
-            or robot.has_springs
-            or self.form != "integrator"
-            or self.derivative != "exact"
-            or not self._plain_evaluate
-        ):
-            return None
-        n, pack = self._n, self._P.copy()  # its own tail for (q, det K)
-        at = len(pack) - n - 1
-        # where the kernel leaves (q, det K) of its last call, for stop_margin
-        last = (pack[at : at + n], pack[at + n :].reshape(()))
-        note = (self.__dict__, "_last_det", last)
-        law.load()
-        return _kernels.pinocchio_field(robot, law.field, pack, note, law.field_many)
-
-    @property
-    def _plain_evaluate(self) -> bool:
-        # a subclass that overrides evaluate() is reached through it
-        plain = self.__dict__.get("_plain")
-        if plain is None:
-            plain = self.__dict__["_plain"] = type(self).evaluate is PIDPBC.evaluate
-        return plain
-
-    @property
-    def plain_evaluate(self) -> bool:
-        """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
-        :mod:`pidpbc_pin.law`), False for a subclass that overrides it: the diagnostics then
-        evaluate the law sample by sample through :meth:`control`."""
-        return self._plain_evaluate
-
-    @property
-    def plain_sampled_update(self) -> bool:
-        """True where the sampled-data tick (:meth:`evaluate`, :meth:`sampled_update`,
-        :meth:`sampled_update_unchecked`) is PIDPBC's own: the stepper then reuses the tick's
-        Pinocchio terms for its clamp."""
-        return all(
-            getattr(type(self), name) is getattr(PIDPBC, name)
-            for name in ("evaluate", "sampled_update", "sampled_update_unchecked")
-        )
-
-    def stop_margin(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float:
-        """det K(q_u) (the engine stops where it falls, relative to its initial value).
-
-        An adaptive integrator asks for it at the end point of each step, where the last
-        :meth:`control` call already computed det K: that value is reused.
-        """
-        last = self.__dict__.get("_last_det")
-        if last is not None and type(q) is np.ndarray and bool((last[0] == q).all()):
-            return float(last[1])
-        fast = self._stop_margin_from_law(q, v, xi)
-        return self.det_gain(q) if fast is None else fast
-
-    def _stop_margin_from_law(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float | None:
-        """det K(q_u) as the simulation's own control law computes it (one kernel call, about
-        a tenth of :meth:`det_gain`), where that law is built and the arguments are what it
-        takes; ``None`` otherwise, or where K(q_u) is singular (the law raises there).
-
-        The engine asks for it inside a step, where the stop event is located (Brent's method
-        on the dense output): the same det K as at the ends of the steps, at less cost.
-        """
-        law = self.__dict__.get("_law")
-        m, n = self._m, self.robot.n
-        if (
-            law is None
-            or law == self.control
-            or not all(
-                type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (k,)
-                for a, k in ((q, n), (v, n), (xi, m))
-            )
-        ):
-            return None
-        try:
-            law(q, v, xi)
-        except GainError:
-            return None
-        last = self.__dict__.get("_last_det")
-        if last is None or not bool((last[0] == q).all()):
-            return None
-        return float(last[1])
-
-    def state_jump(self, new: PIDPBC, xi: ArrayLike) -> FloatArray:
-        """xi right after switching to ``new`` (another set point): z1 jumps by
-        :meth:`integrator_jump` in the integrator form; z2 and the static form do not jump."""
-        xi = np.array(xi, dtype=float)
-        if self.form == "integrator":
-            s, g = self._s, self.gains
-            xi[: self._m] += (
-                -g.ka * (new.q_star[s:] - self.q_star[s:])
-                - (g.ka - g.ku) * (new._VN_star - self._VN_star)
-                + (new._z1_eq - self._z1_eq)
-            )
-        return xi
-
-    @staticmethod
-    def tustin(z: np.ndarray, y_prev: np.ndarray, y: np.ndarray, period: float) -> np.ndarray:
-        """Tustin's (trapezoidal) rule for :math:`\\dot z_1 = y_d` (eq. (11) [pidcon1]) over one
-        control period T [s]:
-
-        .. math::
-
-            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}).
-
-        The one update of the integrator behind :meth:`sampled_update` and
-        :class:`~pidpbc_pin.discrete.DiscretePIDPBC` (the paper's integrator and the applied
-        one of its anti-windup); the compiled tick of the fast path
-        (:func:`pidpbc_pin.law.tick`) does the same arithmetic. Returns a new array.
-        """
-        return z + 0.5 * period * (y_prev + y)
-
-    def sampled_update(
-        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, period: float, memory: FloatArray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A tick of the sampled-data PID: Tustin's rule on the integrator and the filter.
-
-        .. math::
-
-            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}), \\qquad
-            z_{2,k} = \\frac{(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})}{1 + a},
-            \\ a = \\tfrac{bT}2,
-
-        (the static form takes z1 of eq. (24) [z11] at the measured q); ``memory`` is
-        :math:`y_{d,k-1}` (``None`` at the first tick). Returns (tau_k, xi_k, y_{d,k}).
-        """
-        m, T = self._m, float(period)
-        xi = np.asarray(xi, dtype=float)
-        if self.derivative == "exact" and self._plain_evaluate:
-            return self._sampled_exact(q, v, xi, T, memory)
-        y_k = np.asarray(self.y_d(q, v), dtype=float)
-        parts = []
-        if self.form == "integrator":
-            z1 = xi[:m] if memory is None else self.tustin(xi[:m], memory, y_k, T)
-            parts.append(z1)
-        else:
-            z1 = np.asarray(self.initial_integrator(q), dtype=float)
-        z2 = None
-        if self.derivative == "filtered":
-            z2 = xi[-m:]
-            if memory is not None:
-                a = 0.5 * self.filter_b * T
-                z2 = ((1 - a) * z2 + a * (memory + y_k)) / (1 + a)
-            parts.append(z2)
-        tau, _, detK = self.evaluate(q, v, z1, z2)
-        self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
-        return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
-
-    def _sampled_exact(
-        self, q: ArrayLike, v: ArrayLike, xi: np.ndarray, T: float, memory: FloatArray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
-        not depend on z1), the torque from a second call at the updated z1."""
-        robot, m = self.robot, self._m
-        q = robot.check_vector(q)
-        v = robot.check_vector(v, "v")
-        if self.form == "integrator":
-            z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
-            fast = self._sampled_law()
-            if fast is not None:
-                if memory is not None:  # the compiled tick takes a float64 vector
-                    memory = np.ascontiguousarray(memory, dtype=float)
-                return fast(q, v, z_prev, T, memory)
-            tau, detK, y_k = self._torque_exact(q, v, z_prev)
-            if memory is not None:
-                z_prev = self.tustin(z_prev, memory, y_k, T)
-                tau, detK, _ = self._torque_exact(q, v, z_prev)
-            new_xi = z_prev
-        else:
-            tau, detK, y_k = self._torque_exact(q, v, self.initial_integrator(q))
-            new_xi = np.zeros(0)
-        self.check_det(q, detK)
-        self._last_det = (q.copy(), float(detK))  # for stop_margin
-        return tau, new_xi, y_k
-
-    def sampled_update_unchecked(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        xi: np.ndarray,
-        period: float,
-        memory: FloatArray | None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`sampled_update` for arguments the engine guarantees (finite float64
-        vectors of the right sizes): the hot path of a sampled-data run."""
-        fast = self._sampled_law()
-        if fast is None:
-            return self.sampled_update(q, v, xi, period, memory)
-        return fast(q, v, xi, float(period), memory)
-
-    def _sampled_law(self) -> _Tick | None:
-        """A tick of the exact-derivative integrator form from one pass over the dynamics
-        (``pin.crba``, Coriolis, gravity) and one compiled call (:func:`pidpbc_pin.law.tick`):
-        one pass of the law gives :math:`y_{d,k}` (independent of z1), then tau at Tustin's
-        updated z1.
-        ``None`` where that path does not apply (springs, nq != nv, a subclass
-        overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
-        cached = self.__dict__.get("_sampled_fast", False)
-        if cached is not False:
-            return cached
-        robot = self.robot
-        if (
-            robot.has_continuous_joints
-            or robot.has_springs
-            or self.form != "integrator"
-            or self.derivative != "exact"
-            or not self._plain_evaluate
-        ):
-            self.__dict__["_sampled_fast"] = None
-            return None
-        law.load()
-        kernel, tick = law.torque, law.tick
-        model, data, zero = robot.model, robot.data, self._zero_n
-        inv = robot.tangent_index
-        P, floor = self._P, self._det_floor
-        crba, coriolis = pin.crba, pin.computeCoriolisMatrix
-        gravity = pin.computeGeneralizedGravity
-
-        def fast_tick(
-            q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
-        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            qp, vp = (q, v) if inv is None else (q[inv], v[inv])
-            Mu = crba(model, data, qp)
-            C = coriolis(model, data, qp, vp)
-            g = gravity(model, data, qp)
-            if memory is None:  # the first tick: no update
-                tau, detK, y_k = kernel(Mu, C, g, zero, v, z, P)
-            else:  # the kernel at z_{k-1} (for y_k), PIDPBC.tustin, the kernel at z_k
-                tau, detK, z, y_k = tick(Mu, C, g, zero, v, z, memory, 0.5 * T, P)
-            if not (abs(detK) > floor):  # also catches NaN
-                self._raise_singular(q, detK)
-            self._last_det = (q.copy(), float(detK))  # for stop_margin
-            return tau, z, y_k
-
-        self.__dict__["_sampled_fast"] = fast_tick
-        return fast_tick
-
-    def dissipation_rate(
-        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, xi_dot: ArrayLike | None
-    ) -> float:
-        """|y_d|^2_{K_P}, the rate of decrease of U along the closed loop (eq. (29) [dotu])."""
-        if xi_dot is not None and self.form == "integrator":
-            yd = np.asarray(xi_dot)[: self._m]
-        else:
-            yd = self.y_d(q, v)
-        return float(yd @ self.KP @ yd)
-
-    def auxiliary_states(self, sampled: bool) -> int:
-        """How many auxiliary states the engine integrates for :meth:`diagnostics`: V_N(q_u)
-        (m,) on the continuous static form (which evaluates eq. (24) [z11] anyway); none on the
-        continuous integrator form, where z1 itself integrates y_d and V_N follows from it,
-        nor with sampled data, where one quadrature per recorded sample is cheaper than one
-        more state in every step."""
-        return self._m if (self.form == "static" and not sampled) else 0
-
-    def auxiliary_initial(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray:
-        """V_N(q_u(0)) (one quadrature, :meth:`Robot.coupling_potential`)."""
-        return self.robot.coupling_potential(np.asarray(q0, dtype=float)[: self._s])
-
-    def auxiliary_rate(
-        self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray | None
-    ) -> FloatArray:
-        """dV_N/dt = m_aa^-1 m_au(q_u) qdot_u (eq. (22) [dotvn]), at the true state.
-
-        In the continuous integrator form it is read off dz1/dt = y_d:
-        :math:`(y_d - k_a \\dot q_a)/(k_a - k_u)`, no extra Pinocchio call.
-        """
-        s, g = self._s, self.gains
-        if xi_dot is not None and self.form == "integrator":
-            return (xi_dot[: self._m] - g.ka * v[s:]) * (1.0 / (g.ka - g.ku))
-        return self.robot.coupling_matrix(q) @ v[:s]
-
-    def diagnostics(
-        self,
-        q: FloatArray,
-        v: FloatArray,
-        xi: FloatArray,
-        tau: FloatArray,
-        aux: FloatArray | None = None,
-        period: float = 0.0,
-    ) -> dict[str, FloatArray | None]:
-        """The signals recorded for each sample (rows): z1, z2, u, y_d, K, det_K, H_d, U.
-
-        One ``pin.crba``, one ``pin.computeGeneralizedGravity`` and one or two
-        ``pin.computePotentialEnergy`` a sample; the rest vectorised over the samples.
-        ``aux`` is V_N(q_u) integrated along the motion (:meth:`auxiliary_rate`); without it
-        V_N follows from the integrated z1 (continuous integrator form, ``period`` = 0) or
-        is computed by quadrature per sample (sampled data: Tustin's z1 is not exact). z1 is
-        the integrator of xi (integrator form) or eq. (24) [z11] at q (static form); H_d is eq.
-        (33) [tilhd] with eq. (34) [vdph], U eq. (28) [u]
-        (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
-        """
-        return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
+        """A5, A7 and the sign condition of Lemma 1 on ``samples`` seeded samples of a domain
+        (default: the box centred on q*): :func:`pidpbc_pin.gains.check_gains`."""
+        return gain_checks.check_gains(self, samples, domain, seed)
 
     # ------------------------------------------------------------------ linearisation
     def linearize(self) -> Linearization:
@@ -1479,21 +868,6 @@ class PIDPBC:
         """
         return DiscretePIDPBC(self, dt, torque_limits=torque_limits, anti_windup=anti_windup)
 
-    def signal_batch(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        xi: np.ndarray,
-        aux: np.ndarray | None = None,
-        period: float = 0.0,
-    ) -> SignalBatch:
-        """The recorded signals at the samples (rows) of one constant-set-point segment, each
-        evaluated on request from one pass of Pinocchio calls a sample: ``torque()`` (the law
-        of :meth:`control`), ``acceleration(force)`` of the model and ``values(names, tau)``
-        (the fields of :meth:`diagnostics`); see :class:`pidpbc_pin._diagnostics.SignalBatch`.
-        """
-        return SignalBatch(self, q, v, xi, aux, period)
-
     def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:
         """The law as a ``control.NonlinearIOSystem``
         (:func:`pidpbc_pin.iosys.controller_iosystem`): inputs ``q_<joint>``, ``v_<joint>``;
@@ -1501,171 +875,3 @@ class PIDPBC:
         for the filtered derivative); outputs ``tau_<joint>``."""
         groups = (("z1", self.form == "integrator"), ("z2", self.derivative == "filtered"))
         return controller_iosystem(self, states=[g for g, on in groups if on], name=name)
-
-
-# ---------------------------------------------------------------------------- gain conditions
-def _a5(ctrl: PIDPBC, qs: FloatArray) -> AssumptionResult:
-    """A5: det K(q_u) of one sign on the samples and min |det K| / |k_e|^m > A5_MARGIN."""
-    dets = np.array([ctrl.det_gain(q) for q in qs])
-    margin = float(np.min(np.abs(dets)) / abs(ctrl.gains.ke) ** ctrl.robot.m)
-    same_sign = bool(np.all(dets > 0) or np.all(dets < 0))
-    msg = (
-        f"det K in [{dets.min():.4g}, {dets.max():.4g}] on the samples; min |det K|/|ke|^m"
-        f" = {margin:.3g}"
-    )
-    if not same_sign:
-        msg += "; det K changes sign, so it crosses 0 inside the domain"
-    if ctrl.derivative == "filtered":
-        msg += " (not needed by the filtered derivative, which inverts no K; see 'filter')"
-        holds = True
-    else:
-        holds = same_sign and margin > A5_MARGIN
-    worst = qs[int(np.argmin(np.abs(dets)))]
-    return AssumptionResult(
-        "A5", "det K(q_u) != 0 (well-posedness)", holds, margin, A5_MARGIN, worst, msg, sense=">="
-    )
-
-
-def _filter(ctrl: PIDPBC, qs: FloatArray) -> AssumptionResult:
-    """The fast mode of the approximate differentiator decays: with e = y_d - z2,
-    de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms)."""
-    g, m = ctrl.gains, ctrl.robot.m
-    a, b = ctrl.filter_a, ctrl.filter_b
-    eye = np.eye(m)
-    lam = np.array(
-        [
-            np.linalg.eigvals(
-                b * eye + (a / g.ke) * (ctrl.nonlinear_gain(q) - g.ke * eye)
-            ).real.min()
-            for q in qs
-        ]
-    )
-    margin = float(lam.min() / b)
-    return AssumptionResult(
-        "filter",
-        "fast mode of the filtered derivative (eq. (17) [appdif]) decays",
-        bool(margin > 0),
-        margin,
-        0.0,
-        qs[int(np.argmin(lam))],
-        f"min Re eig(b I + (a/ke)(K - ke I))/b = {margin:.3g} with (a, b) = "
-        f"({a:g}, {b:g}); for a = b this asks K(q_u)/ke to have eigenvalues with "
-        "positive real parts",
-        sense=">=",
-    )
-
-
-def _vd_hessian(ctrl: PIDPBC) -> FloatArray:
-    """Hessian of V_d at q*: k_e k_u grad^2 V_u(q_u*) (+) 0 + J^T K_I J with J = Gamma(q_u*)."""
-    robot, g, s = ctrl.robot, ctrl.gains, ctrl.robot.s
-    J = g.output_matrix(robot.coupling_matrix(ctrl.q_star))
-    H = J.T @ ctrl.KI @ J
-    H[:s, :s] += g.ke * g.ku * robot.potential_hessian(ctrl.q_star)[:s, :s]
-    return H
-
-
-def _a7(ctrl: PIDPBC, qs: FloatArray) -> AssumptionResult:
-    """A7: M_d(q_u) > 0 on the samples and V_d with an isolated minimum at q* (Hessian
-    positive definite); V_d(q) < V_d(q*) on a sample makes the minimum only local."""
-    ratios = []
-    for q in qs:
-        w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
-        ratios.append(w[0] / max(abs(w[-1]), SCALE_FLOOR))
-    ratios_a = np.array(ratios)
-    md_ok = bool(ratios_a.min() > 0)
-    wH = np.linalg.eigvalsh(_vd_hessian(ctrl))
-    hess_ratio = wH[0] / max(abs(wH[-1]), SCALE_FLOOR)
-    hess_ok = bool(hess_ratio > HESSIAN_RTOL)
-    Vd_star = ctrl.desired_potential(ctrl.q_star)
-    Vd = np.array([ctrl.desired_potential(q) for q in qs])
-    below = Vd < Vd_star - VD_RTOL * max(1.0, abs(Vd_star))
-    msg = (
-        f"min eig(M_d)/max eig(M_d) = {ratios_a.min():.3g} over the samples; "
-        f"Hessian of V_d at q* has eigenvalues in [{wH[0]:.4g}, {wH[-1]:.4g}]"
-    )
-    if not np.any(below):
-        msg += "; V_d(q) > V_d(q*) on every sample"
-    else:
-        msg += f"; V_d(q) < V_d(q*) on {int(below.sum())} samples (minimum only local)"
-    worst = qs[int(np.argmin(ratios_a))] if not md_ok else (None if hess_ok else ctrl.q_star.copy())
-    return AssumptionResult(
-        "A7",
-        "M_d(q_u) > 0 and V_d with an isolated minimum at q*",
-        md_ok and hess_ok,
-        float(min(ratios_a.min(), hess_ratio)),
-        0.0,
-        worst,
-        msg,
-        sense=">=",
-    )
-
-
-def _lemma1(g: Gains) -> AssumptionResult:
-    """Lemma 1: sign(k_e) = sign(k_a) = sign(k_u) (eq. (18) [sigcon]), structural."""
-    same = len({np.sign(g.ke), np.sign(g.ka), np.sign(g.ku)}) == 1
-    return AssumptionResult(
-        "Lemma1",
-        "sign(ke) = sign(ka) = sign(ku) (eq. (18) [sigcon], passivity of the loop)",
-        same,
-        0.0 if same else 1.0,
-        0.0,
-        None,
-        f"ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}",
-        structural=True,
-    )
-
-
-@dataclass(frozen=True, repr=False)
-class GainReport(CheckReport):
-    """Result of :meth:`PIDPBC.check_gains`: A5, A7 and the sign condition of Lemma 1.
-
-    Attributes:
-        results: :class:`~pidpbc_pin.assumptions.AssumptionResult` for "A5", ["filter",]
-            "A7", "Lemma1".
-        samples, seed, domain: the seeded samples of the box (lower, upper) they rest on.
-        robot_name, coordinate_names: the robot and its coordinate order.
-        controller: description of the controller checked.
-
-    Look-up, iteration, rendering and ``to_dict`` come from
-    :class:`~pidpbc_pin.reports.CheckReport`.
-    """
-
-    _css = "pidpbc-gains"
-    _required = ("A5", "A7")
-
-    controller: str
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not isinstance(self.controller, str):
-            raise ConfigurationError(
-                "GainReport(controller=...) must be a str, got "
-                f"{type(self.controller).__name__} {self.controller!r:.60}"
-            )
-
-    @property
-    def lyapunov_stable(self) -> bool:
-        """A5 and A7 hold on the samples: Prop. 3 gives a stable equilibrium."""
-        return bool(self["A5"].holds and self["A7"].holds)
-
-    def raise_if_not_stable(self) -> None:
-        """Raise :class:`~pidpbc_pin.GainError` for the first of A5, A7 that fails."""
-        self.raise_if_failed(("A5", "A7"))
-
-    # ------------------------------------------------------------------ hooks
-    def _failure(self, r: AssumptionResult) -> PidPbcError:
-        return GainError(f"gain condition {r.name} fails: {r.message}")
-
-    def _title(self) -> str:
-        return f"Gain conditions of Romero et al. 2018 for {self.controller}"
-
-    def _verdict(self) -> tuple[str, bool, str]:
-        ok = self.lyapunov_stable
-        return (
-            "lyapunov_stable",
-            ok,
-            (f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}."),
-        )
-
-    def _extra_dict(self) -> dict[str, object]:
-        return {"controller": self.controller}
