@@ -38,6 +38,7 @@ from . import _kernels, law
 from ._diagnostics import SignalBatch, pidpbc_diagnostics
 from ._pidpbc_like import GainsLike, PidPbcLike
 from .errors import ConfigurationError, GainError
+from .iosys import controller_iosystem
 from .protocols import FloatArray
 from .robot import Robot
 
@@ -60,6 +61,7 @@ _A = TypeVar("_A", bound="EngineAdapter")
 
 
 if TYPE_CHECKING:
+    from control import NonlinearIOSystem
 
     class _Host(Protocol):
         """What the mixin reads of the controller it is part of (:class:`~pidpbc_pin.PIDPBC`)."""
@@ -67,6 +69,7 @@ if TYPE_CHECKING:
         robot: Robot
         gains: GainsLike
         KP: FloatArray
+        q_star: FloatArray
         derivative: str
         filter_b: float
         _m: int
@@ -94,12 +97,187 @@ else:
     _Host = object
 
 
-class EngineAdapter(_Host):
-    """The engine's protocol of :class:`~pidpbc_pin.PIDPBC` (see the module's docstring)."""
+class SampledTick(_Host):
+    """The sampled-data tick of :class:`~pidpbc_pin.PIDPBC` (``simulate(...,
+    control_period=T)`` and :class:`~pidpbc_pin.DiscretePIDPBC`): Tustin's rule on z1 and
+    z2, the torque held over the period; a base of :class:`EngineAdapter`."""
 
     #: how the integrator enters the law in simulations: ``"integrator"`` (z1 integrated,
     #: eq. (11) [pidcon1]) or ``"static"`` (z1 of eq. (24) [z11] from q); see :meth:`with_form`.
     form: str = "integrator"
+
+    def evaluate(
+        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
+    ) -> tuple[np.ndarray, np.ndarray, float]:
+        """(tau, y_d, det K) in one pass over the dynamics: what a simulator needs each step.
+
+        det K is ``nan`` for the filtered derivative (no K to invert).
+        """
+        robot = self.robot
+        q = robot.check_vector(q)
+        v = robot.check_vector(v, "v")
+        z1 = robot.check_vector(np.atleast_1d(z1), "z1", self._m)
+        if self.derivative == "filtered":
+            z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
+            tau = self._torque_filtered(q, v, z1, z2)
+            return tau, self.y_d(q, v), float("nan")
+        tau, detK, yd = self._torque_exact(q, v, z1)
+        self.check_det(q, detK)
+        return tau, yd, float(detK)
+
+    @property
+    def _plain_evaluate(self) -> bool:
+        # a subclass that overrides evaluate() is reached through it
+        plain = self.__dict__.get("_plain")
+        if plain is None:
+            plain = self.__dict__["_plain"] = type(self).evaluate is SampledTick.evaluate
+        return plain
+
+    @property
+    def _compiled(self) -> bool:
+        """The compiled law of :mod:`pidpbc_pin.law` serves the engine: the integrator form
+        of the exact derivative, with PIDPBC's own :meth:`evaluate`."""
+        return self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate
+
+    @property
+    def _pinocchio_only(self) -> bool:
+        """The compiled law takes Pinocchio's terms as they are: no springs, nq = nv."""
+        return not (self.robot.has_continuous_joints or self.robot.has_springs)
+
+    @staticmethod
+    def tustin(z: np.ndarray, y_prev: np.ndarray, y: np.ndarray, period: float) -> np.ndarray:
+        """Tustin's (trapezoidal) rule for :math:`\\dot z_1 = y_d` (eq. (11) [pidcon1]) over one
+        control period T [s]:
+
+        .. math::
+
+            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}).
+
+        The one update of the integrator behind :meth:`sampled_update` and
+        :class:`~pidpbc_pin.discrete.DiscretePIDPBC` (the paper's integrator and the applied
+        one of its anti-windup); the compiled tick of the fast path
+        (:func:`pidpbc_pin.law.tick`) does the same arithmetic. Returns a new array.
+        """
+        return z + 0.5 * period * (y_prev + y)
+
+    def sampled_update(
+        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, period: float, memory: FloatArray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A tick of the sampled-data PID: Tustin's rule on the integrator and the filter.
+
+        .. math::
+
+            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}), \\qquad
+            z_{2,k} = \\frac{(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})}{1 + a},
+            \\ a = \\tfrac{bT}2,
+
+        (the static form takes z1 of eq. (24) [z11] at the measured q); ``memory`` is
+        :math:`y_{d,k-1}` (``None`` at the first tick). Returns (tau_k, xi_k, y_{d,k}).
+        """
+        m, T = self._m, float(period)
+        xi = np.asarray(xi, dtype=float)
+        if self.derivative == "exact" and self._plain_evaluate:
+            return self._sampled_exact(q, v, xi, T, memory)
+        y_k = np.asarray(self.y_d(q, v), dtype=float)
+        parts = []
+        if self.form == "integrator":
+            z1 = xi[:m] if memory is None else self.tustin(xi[:m], memory, y_k, T)
+            parts.append(z1)
+        else:
+            z1 = np.asarray(self.initial_integrator(q), dtype=float)
+        z2 = None
+        if self.derivative == "filtered":
+            z2 = xi[-m:]
+            if memory is not None:
+                a = 0.5 * self.filter_b * T
+                z2 = ((1 - a) * z2 + a * (memory + y_k)) / (1 + a)
+            parts.append(z2)
+        tau, _, detK = self.evaluate(q, v, z1, z2)
+        self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
+        return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
+
+    def _sampled_exact(
+        self, q: ArrayLike, v: ArrayLike, xi: np.ndarray, T: float, memory: FloatArray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
+        not depend on z1), the torque from a second call at the updated z1."""
+        robot, m = self.robot, self._m
+        q = robot.check_vector(q)
+        v = robot.check_vector(v, "v")
+        if self.form == "integrator":
+            z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
+            fast = self._sampled_law()
+            if fast is not None:
+                if memory is not None:  # the compiled tick takes a float64 vector
+                    memory = np.ascontiguousarray(memory, dtype=float)
+                return fast(q, v, z_prev, T, memory)
+            tau, detK, y_k = self._torque_exact(q, v, z_prev)
+            if memory is not None:
+                z_prev = self.tustin(z_prev, memory, y_k, T)
+                tau, detK, _ = self._torque_exact(q, v, z_prev)
+            new_xi = z_prev
+        else:
+            tau, detK, y_k = self._torque_exact(q, v, self.initial_integrator(q))
+            new_xi = np.zeros(0)
+        self.check_det(q, detK)
+        self._last_det = (q.copy(), float(detK))  # for stop_margin
+        return tau, new_xi, y_k
+
+    def sampled_update_unchecked(
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        xi: np.ndarray,
+        period: float,
+        memory: FloatArray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`sampled_update` for arguments the engine guarantees (finite float64
+        vectors of the right sizes): the hot path of a sampled-data run."""
+        fast = self._sampled_law()
+        if fast is None:
+            return self.sampled_update(q, v, xi, period, memory)
+        return fast(q, v, xi, float(period), memory)
+
+    def _sampled_law(self) -> Tick | None:
+        """A tick of the exact-derivative integrator form from one pass over the dynamics
+        (``pin.crba``, Coriolis, gravity) and one compiled call (:func:`pidpbc_pin.law.tick`):
+        one pass of the law gives :math:`y_{d,k}` (independent of z1), then tau at Tustin's
+        updated z1. ``None`` where that path does not apply (springs, nq != nv, a subclass
+        overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
+        tick = self.__dict__.get("_sampled_fast", False)
+        if tick is False:
+            tick = self.__dict__["_sampled_fast"] = self._make_tick()
+        return tick
+
+    def _make_tick(self) -> Tick | None:
+        """The closure of :meth:`EngineAdapter._sampled_law`: the compiled torque at the first
+        tick, then the compiled tick (:func:`pidpbc_pin.law.tick`: the kernel at z_{k-1} for
+        y_k, :meth:`EngineAdapter.tustin`, the kernel at z_k); ``None`` where it does not apply."""
+        if not (self._compiled and self._pinocchio_only):
+            return None
+        law.load()
+        kernel, tick, terms = law.torque, law.tick, _pinocchio_calls(self.robot)
+        zero, P, floor = self._zero_n, self._P, self._det_floor
+
+        def fast_tick(
+            q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
+        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            Mu, C, g = terms(q, v)
+            if memory is None:  # the first tick: no update
+                tau, detK, y_k = kernel(Mu, C, g, zero, v, z, P)
+            else:
+                tau, detK, z, y_k = tick(Mu, C, g, zero, v, z, memory, 0.5 * T, P)
+            if not (abs(detK) > floor):  # also catches NaN
+                self._raise_singular(q, detK)
+            self._last_det = (q.copy(), float(detK))  # for stop_margin
+            return tau, z, y_k
+
+        return fast_tick
+
+
+class EngineAdapter(SampledTick):
+    """The engine's protocol of :class:`~pidpbc_pin.PIDPBC` (see the module's docstring)."""
+
     #: name of the stop condition of :meth:`stop_margin` (the engine's ``Trajectory.status``).
     stop_name = "det K(q_u)"
     stop_reason = "the control law (eq. (14) [bark]) becomes singular (A5 fails along the motion)"
@@ -107,6 +285,20 @@ class EngineAdapter(_Host):
     def __getstate__(self) -> dict[str, object]:
         # the simulation caches (a closure, the last det K) are rebuilt after unpickling
         return {k: v for k, v in self.__dict__.items() if k not in _CACHES}
+
+    #: arrays made read-only on construction; pickling drops the flag, unpickling sets it
+    _READ_ONLY = ("q_star", "KP", "KI", "KD", "_z1_eq")
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        """Unpickling (e.g. in the workers of :func:`~pidpbc_pin.simulate_many`): the
+        attributes as sent (the robot rebuilds its own buffers, see ``Robot.__setstate__``),
+        so that the copy computes the same torques bit for bit without re-running the
+        constructor's assumption checks; the read-only arrays stay read-only."""
+        self.__dict__.update(state)
+        for name in self._READ_ONLY:
+            arr = self.__dict__.get(name)
+            if isinstance(arr, np.ndarray):
+                arr.setflags(write=False)
 
     def with_form(self: _A, form: str) -> _A:
         """The same law with z1 integrated (``"integrator"``) or from eq. (24) [z11]
@@ -162,6 +354,12 @@ class EngineAdapter(_Host):
         elif z2 is not None:
             raise ConfigurationError("z2_0 is given but the controller uses derivative='exact'")
         return np.concatenate(parts) if parts else np.zeros(0)
+
+    def initial_filter_state(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray | None:
+        """z2(0) = y_d(0) for the filtered derivative (the estimate starts at 0); else None."""
+        if self.derivative != "filtered":
+            return None
+        return self.y_d(q0, v0)
 
     def _parts(self, q: FloatArray, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         m = self._m
@@ -274,50 +472,6 @@ class EngineAdapter(_Host):
         law.load()
         return _kernels.pinocchio_field(self.robot, law.field, pack, note, law.field_many)
 
-    def _make_tick(self) -> Tick | None:
-        """The closure of :meth:`EngineAdapter._sampled_law`: the compiled torque at the first
-        tick, then the compiled tick (:func:`pidpbc_pin.law.tick`: the kernel at z_{k-1} for
-        y_k, :meth:`EngineAdapter.tustin`, the kernel at z_k); ``None`` where it does not apply."""
-        if not (self._compiled and self._pinocchio_only):
-            return None
-        law.load()
-        kernel, tick, terms = law.torque, law.tick, _pinocchio_calls(self.robot)
-        zero, P, floor = self._zero_n, self._P, self._det_floor
-
-        def fast_tick(
-            q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
-        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            Mu, C, g = terms(q, v)
-            if memory is None:  # the first tick: no update
-                tau, detK, y_k = kernel(Mu, C, g, zero, v, z, P)
-            else:
-                tau, detK, z, y_k = tick(Mu, C, g, zero, v, z, memory, 0.5 * T, P)
-            if not (abs(detK) > floor):  # also catches NaN
-                self._raise_singular(q, detK)
-            self._last_det = (q.copy(), float(detK))  # for stop_margin
-            return tau, z, y_k
-
-        return fast_tick
-
-    @property
-    def _plain_evaluate(self) -> bool:
-        # a subclass that overrides evaluate() is reached through it
-        plain = self.__dict__.get("_plain")
-        if plain is None:
-            plain = self.__dict__["_plain"] = type(self).evaluate is EngineAdapter.evaluate
-        return plain
-
-    @property
-    def _compiled(self) -> bool:
-        """The compiled law of :mod:`pidpbc_pin.law` serves the engine: the integrator form
-        of the exact derivative, with PIDPBC's own :meth:`evaluate`."""
-        return self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate
-
-    @property
-    def _pinocchio_only(self) -> bool:
-        """The compiled law takes Pinocchio's terms as they are: no springs, nq = nv."""
-        return not (self.robot.has_continuous_joints or self.robot.has_springs)
-
     @property
     def plain_evaluate(self) -> bool:
         """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
@@ -383,111 +537,6 @@ class EngineAdapter(_Host):
         if self.form == "integrator":
             out[: self._m] += self._z1_shift(cast("PidPbcLike", new))
         return out
-
-    @staticmethod
-    def tustin(z: np.ndarray, y_prev: np.ndarray, y: np.ndarray, period: float) -> np.ndarray:
-        """Tustin's (trapezoidal) rule for :math:`\\dot z_1 = y_d` (eq. (11) [pidcon1]) over one
-        control period T [s]:
-
-        .. math::
-
-            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}).
-
-        The one update of the integrator behind :meth:`sampled_update` and
-        :class:`~pidpbc_pin.discrete.DiscretePIDPBC` (the paper's integrator and the applied
-        one of its anti-windup); the compiled tick of the fast path
-        (:func:`pidpbc_pin.law.tick`) does the same arithmetic. Returns a new array.
-        """
-        return z + 0.5 * period * (y_prev + y)
-
-    def sampled_update(
-        self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, period: float, memory: FloatArray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """A tick of the sampled-data PID: Tustin's rule on the integrator and the filter.
-
-        .. math::
-
-            z_{1,k} = z_{1,k-1} + \\tfrac T2 (y_{d,k-1} + y_{d,k}), \\qquad
-            z_{2,k} = \\frac{(1 - a) z_{2,k-1} + a (y_{d,k-1} + y_{d,k})}{1 + a},
-            \\ a = \\tfrac{bT}2,
-
-        (the static form takes z1 of eq. (24) [z11] at the measured q); ``memory`` is
-        :math:`y_{d,k-1}` (``None`` at the first tick). Returns (tau_k, xi_k, y_{d,k}).
-        """
-        m, T = self._m, float(period)
-        xi = np.asarray(xi, dtype=float)
-        if self.derivative == "exact" and self._plain_evaluate:
-            return self._sampled_exact(q, v, xi, T, memory)
-        y_k = np.asarray(self.y_d(q, v), dtype=float)
-        parts = []
-        if self.form == "integrator":
-            z1 = xi[:m] if memory is None else self.tustin(xi[:m], memory, y_k, T)
-            parts.append(z1)
-        else:
-            z1 = np.asarray(self.initial_integrator(q), dtype=float)
-        z2 = None
-        if self.derivative == "filtered":
-            z2 = xi[-m:]
-            if memory is not None:
-                a = 0.5 * self.filter_b * T
-                z2 = ((1 - a) * z2 + a * (memory + y_k)) / (1 + a)
-            parts.append(z2)
-        tau, _, detK = self.evaluate(q, v, z1, z2)
-        self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
-        return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
-
-    def _sampled_exact(
-        self, q: ArrayLike, v: ArrayLike, xi: np.ndarray, T: float, memory: FloatArray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
-        not depend on z1), the torque from a second call at the updated z1."""
-        robot, m = self.robot, self._m
-        q = robot.check_vector(q)
-        v = robot.check_vector(v, "v")
-        if self.form == "integrator":
-            z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
-            fast = self._sampled_law()
-            if fast is not None:
-                if memory is not None:  # the compiled tick takes a float64 vector
-                    memory = np.ascontiguousarray(memory, dtype=float)
-                return fast(q, v, z_prev, T, memory)
-            tau, detK, y_k = self._torque_exact(q, v, z_prev)
-            if memory is not None:
-                z_prev = self.tustin(z_prev, memory, y_k, T)
-                tau, detK, _ = self._torque_exact(q, v, z_prev)
-            new_xi = z_prev
-        else:
-            tau, detK, y_k = self._torque_exact(q, v, self.initial_integrator(q))
-            new_xi = np.zeros(0)
-        self.check_det(q, detK)
-        self._last_det = (q.copy(), float(detK))  # for stop_margin
-        return tau, new_xi, y_k
-
-    def sampled_update_unchecked(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        xi: np.ndarray,
-        period: float,
-        memory: FloatArray | None,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`sampled_update` for arguments the engine guarantees (finite float64
-        vectors of the right sizes): the hot path of a sampled-data run."""
-        fast = self._sampled_law()
-        if fast is None:
-            return self.sampled_update(q, v, xi, period, memory)
-        return fast(q, v, xi, float(period), memory)
-
-    def _sampled_law(self) -> Tick | None:
-        """A tick of the exact-derivative integrator form from one pass over the dynamics
-        (``pin.crba``, Coriolis, gravity) and one compiled call (:func:`pidpbc_pin.law.tick`):
-        one pass of the law gives :math:`y_{d,k}` (independent of z1), then tau at Tustin's
-        updated z1. ``None`` where that path does not apply (springs, nq != nv, a subclass
-        overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
-        tick = self.__dict__.get("_sampled_fast", False)
-        if tick is False:
-            tick = self.__dict__["_sampled_fast"] = self._make_tick()
-        return tick
 
     def dissipation_rate(
         self, q: ArrayLike, v: ArrayLike, xi: ArrayLike, xi_dot: ArrayLike | None
@@ -561,26 +610,6 @@ class EngineAdapter(_Host):
         """
         return SignalBatch(cast("PidPbcLike", self), q, v, xi, aux, period)
 
-    # ------------------------------------------------------------------ the law for the engine
-    def evaluate(
-        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
-    ) -> tuple[np.ndarray, np.ndarray, float]:
-        """(tau, y_d, det K) in one pass over the dynamics: what a simulator needs each step.
-
-        det K is ``nan`` for the filtered derivative (no K to invert).
-        """
-        robot = self.robot
-        q = robot.check_vector(q)
-        v = robot.check_vector(v, "v")
-        z1 = robot.check_vector(np.atleast_1d(z1), "z1", self._m)
-        if self.derivative == "filtered":
-            z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
-            tau = self._torque_filtered(q, v, z1, z2)
-            return tau, self.y_d(q, v), float("nan")
-        tau, detK, yd = self._torque_exact(q, v, z1)
-        self.check_det(q, detK)
-        return tau, yd, float(detK)
-
     def controller_rates(
         self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
     ) -> tuple[FloatArray, FloatArray | None]:
@@ -592,6 +621,14 @@ class EngineAdapter(_Host):
                 raise ConfigurationError("derivative='filtered' needs the filter state z2")
             return yd, self.filter_b * (yd - np.asarray(z2, dtype=float))
         return yd, None
+
+    def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:
+        """The law as a ``control.NonlinearIOSystem``
+        (:func:`pidpbc_pin.iosys.controller_iosystem`): inputs ``q_<joint>``, ``v_<joint>``;
+        states ``z1_<joint>`` (eq. (11) [pidcon1]; and ``z2_<joint>`` of eq. (17) [appdif]
+        for the filtered derivative); outputs ``tau_<joint>``."""
+        groups = (("z1", self.form == "integrator"), ("z2", self.derivative == "filtered"))
+        return controller_iosystem(self, states=[g for g, on in groups if on], name=name)
 
 
 # ---------------------------------------------------------------------------- the closures

@@ -63,14 +63,13 @@ from .errors import (
     full_precision,
 )
 from .gains import A5_MARGIN, HESSIAN_RTOL, RHP_POLE_RTOL, VD_RTOL, GainReport
-from .iosys import controller_iosystem
 from .law import SINGULAR_GAIN_TOLERANCE
 from .linearization import Linearization, closed_loop_linearization
 from .protocols import ComplexArray, DomainLike, FloatArray, SeedLike, TorqueLimits
 from .robot import Robot
 
 if TYPE_CHECKING:
-    from control import NonlinearIOSystem
+    pass
 
 __all__ = [
     "A5_MARGIN",
@@ -239,6 +238,25 @@ def _nearest_equilibrium(
     return None if found is None else found[0]
 
 
+def _filter_constants(derivative_filter: Sequence[float]) -> tuple[float, float]:
+    """(a, b) [1/s] of eq. (17) [appdif], each a positive number (GainError otherwise)."""
+    if isinstance(derivative_filter, (str, bytes)) or not hasattr(derivative_filter, "__len__"):
+        raise GainError(
+            "derivative_filter must be a pair (a, b) of positive numbers [1/s], got "
+            f"{type(derivative_filter).__name__} {derivative_filter!r}"
+        )
+    if len(derivative_filter) != 2:
+        raise GainError(
+            f"derivative_filter must be a pair (a, b) [1/s]; got {len(derivative_filter)} "
+            f"values {derivative_filter!r}"
+        )
+    a, b = (
+        validation.positive(f"derivative_filter {k}", x, GainError)
+        for k, x in zip("ab", derivative_filter, strict=True)
+    )
+    return a, b
+
+
 @dataclass(frozen=True)
 class Gains:
     """Gains of the PID-PBC (eq. (11) [pidcon1], (12) [yd]).
@@ -400,7 +418,7 @@ class PIDPBC(EngineAdapter):
             self.robot, q_star, q_star_guess, self.equilibrium_tol
         )
         self._assign_equilibrium(q)
-        self._check_well_posed()
+        gain_checks.require_well_posed(self)
         if _gain_warning and _report is None:
             gain_checks.warn_if_not_stabilising(self)
 
@@ -427,20 +445,7 @@ class PIDPBC(EngineAdapter):
                 f"derivative must be 'exact' or 'filtered', got {derivative!r}"
             )
         self.cancel_potential = validation.flag("cancel_potential", cancel_potential)
-        if isinstance(derivative_filter, (str, bytes)) or not hasattr(derivative_filter, "__len__"):
-            raise GainError(
-                "derivative_filter must be a pair (a, b) of positive numbers [1/s], got "
-                f"{type(derivative_filter).__name__} {derivative_filter!r}"
-            )
-        if len(derivative_filter) != 2:
-            raise GainError(
-                f"derivative_filter must be a pair (a, b) [1/s]; got {len(derivative_filter)} "
-                f"values {derivative_filter!r}"
-            )
-        self.filter_a, self.filter_b = (
-            validation.positive(f"derivative_filter {k}", x, GainError)
-            for k, x in zip("ab", derivative_filter, strict=True)
-        )
+        self.filter_a, self.filter_b = _filter_constants(derivative_filter)
         self.robot = robot
         self.gains = gains
         self.derivative = derivative
@@ -472,17 +477,6 @@ class PIDPBC(EngineAdapter):
         else:
             self._z1_eq = -self.gains.ke * np.linalg.solve(self.KI, self._s_a)
         self._z1_eq.setflags(write=False)
-
-    def _check_well_posed(self) -> None:
-        """Step 4: K(q_u*) invertible (A5 at the equilibrium) for the exact derivative."""
-        if self.derivative != "exact":
-            return
-        detK = self.det_gain(self.q_star)
-        if abs(detK) <= self._det_floor:
-            raise GainError(
-                f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
-                "equilibrium (A5 fails); change ke, ka, ku or KD"
-            )
 
     @property
     def coupling_potential_star(self) -> FloatArray:
@@ -677,12 +671,6 @@ class PIDPBC(EngineAdapter):
         VN = self.robot.coupling_potential(q[:s])
         return g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
 
-    def initial_filter_state(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray | None:
-        """z2(0) = y_d(0) for the filtered derivative (the estimate starts at 0); else None."""
-        if self.derivative != "filtered":
-            return None
-        return self.y_d(q0, v0)
-
     def static_torque(self, q: ArrayLike, v: ArrayLike, z2: ArrayLike | None = None) -> FloatArray:
         """Torque of the static state feedback where z1 = :meth:`initial_integrator` (q)."""
         return self.torque(q, v, self.initial_integrator(q), z2)
@@ -818,38 +806,17 @@ class PIDPBC(EngineAdapter):
 
     # ------------------------------------------------------------------ linearisation
     def linearize(self) -> Linearization:
-        """Tangent linearisation of the closed loop at (q*, 0, z1*[, 0]) (analytical).
-
-        State (q, qdot, z1), plus z2 with the filtered derivative; both variants, whatever
-        the simulation :attr:`form` (``.reduced()`` is the static form). See
-        :func:`pidpbc_pin.linearization.closed_loop_linearization` for the derivation
-        from Pinocchio's ABA and gravity derivatives. Returns a
-        :class:`~pidpbc_pin.linearization.Linearization`.
-        """
+        """Tangent linearisation of the closed loop at (q*, 0, z1*[, 0]), state (q, qdot, z1
+        [, z2]) whatever the :attr:`form` (``.reduced()`` is the static form):
+        :func:`pidpbc_pin.linearization.closed_loop_linearization`."""
         return closed_loop_linearization(self)
 
     def poles(self) -> ComplexArray:
-        """Closed-loop poles [1/s]: eigenvalues of :meth:`linearize` on the level set of the
-        integrator's invariant (eq. (24) [z11]) that z1(0) of eq. (26) [z10] selects, i.e. without
-        the m
-        structural zeros; 2n of them (2n + m with the filtered derivative), by decreasing
-        real part. The decay rate is ``-poles().real.max()``."""
+        """Closed-loop poles [1/s], by decreasing real part: :meth:`Linearization.poles
+        <pidpbc_pin.linearization.Linearization.poles>` of :meth:`linearize` (the level set of
+        eq. (24) [z11] that z1(0) selects: 2n poles, 2n + m filtered). The decay rate is
+        ``-poles().real.max()``."""
         return self.linearize().poles()
-
-    # ------------------------------------------------------------------ pickling
-    #: arrays made read-only on construction; pickling drops the flag, unpickling sets it
-    _READ_ONLY = ("q_star", "KP", "KI", "KD", "_z1_eq")
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        """Unpickling (e.g. in the workers of :func:`~pidpbc_pin.simulate_many`): the
-        attributes as sent (the robot rebuilds its own buffers, see ``Robot.__setstate__``),
-        so that the copy computes the same torques bit for bit without re-running the
-        constructor's assumption checks; the read-only arrays stay read-only."""
-        self.__dict__.update(state)
-        for name in self._READ_ONLY:
-            arr = self.__dict__.get(name)
-            if isinstance(arr, np.ndarray):
-                arr.setflags(write=False)
 
     # ------------------------------------------------------------------ control loop
     def discrete(
@@ -859,19 +826,6 @@ class PIDPBC(EngineAdapter):
         torque_limits: TorqueLimits = None,
         anti_windup: str | None = "conditional",
     ) -> DiscretePIDPBC:
-        """A stateful stepper for a control loop of period dt [s]: ``tau = stepper.step(q, v)``.
-
-        The engine's sampled-data controller (``simulate(..., control_period=dt)``: Tustin
-        update of z1, held torque) one tick at a time, with its own Pinocchio data, optional
-        saturation ``torque_limits`` and anti-windup; see
-        :class:`~pidpbc_pin.discrete.DiscretePIDPBC`.
-        """
+        """A stepper for a control loop of period dt [s], ``tau = stepper.step(q, v)``, with
+        optional saturation and anti-windup: :class:`~pidpbc_pin.discrete.DiscretePIDPBC`."""
         return DiscretePIDPBC(self, dt, torque_limits=torque_limits, anti_windup=anti_windup)
-
-    def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:
-        """The law as a ``control.NonlinearIOSystem``
-        (:func:`pidpbc_pin.iosys.controller_iosystem`): inputs ``q_<joint>``, ``v_<joint>``;
-        states ``z1_<joint>`` (eq. (11) [pidcon1]; and ``z2_<joint>`` of eq. (17) [appdif]
-        for the filtered derivative); outputs ``tau_<joint>``."""
-        groups = (("z1", self.form == "integrator"), ("z2", self.derivative == "filtered"))
-        return controller_iosystem(self, states=[g for g, on in groups if on], name=name)

@@ -28,6 +28,7 @@ import numpy as np
 from . import validation
 from ._pidpbc_like import GainsLike, PidPbcLike
 from .errors import ConfigurationError, GainError, GainWarning, PidPbcError
+from .law import SINGULAR_GAIN_TOLERANCE
 from .protocols import DomainLike, FloatArray, SeedLike
 from .reports import AssumptionResult, CheckReport
 from .robot import SCALE_FLOOR
@@ -39,6 +40,7 @@ __all__ = [
     "VD_RTOL",
     "GainReport",
     "check_gains",
+    "require_well_posed",
     "warn_if_not_stabilising",
 ]
 
@@ -112,6 +114,20 @@ def check_gains(
         coordinate_names=robot.coordinate_names,
         controller=repr(ctrl),
     )
+
+
+def require_well_posed(ctrl: PidPbcLike) -> None:
+    """Step 4 of the construction of :class:`~pidpbc_pin.PIDPBC`: K(q_u*) invertible (A5 at
+    the equilibrium, |det K| above :data:`~pidpbc_pin.law.SINGULAR_GAIN_TOLERANCE` |k_e|^m)
+    for the exact derivative, else a :class:`~pidpbc_pin.GainError`."""
+    if ctrl.derivative != "exact":
+        return
+    detK = ctrl.det_gain(ctrl.q_star)
+    if abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** ctrl.robot.m:
+        raise GainError(
+            f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
+            "equilibrium (A5 fails); change ke, ka, ku or KD"
+        )
 
 
 def warn_if_not_stabilising(ctrl: PidPbcLike) -> None:
