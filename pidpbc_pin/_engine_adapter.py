@@ -176,52 +176,28 @@ class SampledTick(_Host):
         """
         m, T = self._m, float(period)
         xi = np.asarray(xi, dtype=float)
-        if self.derivative == "exact" and self._plain_evaluate:
-            return self._sampled_exact(q, v, xi, T, memory)
-        y_k = np.asarray(self.y_d(q, v), dtype=float)
-        parts = []
-        if self.form == "integrator":
-            z1 = xi[:m] if memory is None else self.tustin(xi[:m], memory, y_k, T)
-            parts.append(z1)
-        else:
-            z1 = np.asarray(self.initial_integrator(q), dtype=float)
-        z2 = None
-        if self.derivative == "filtered":
-            z2 = xi[-m:]
-            if memory is not None:
+        fast = self._sampled_law()
+        if fast is not None:  # the compiled tick (integrator form, exact derivative)
+            robot = self.robot
+            z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
+            if memory is not None:  # the compiled tick takes a float64 vector
+                memory = np.ascontiguousarray(memory, dtype=float)
+            return fast(robot.check_vector(q), robot.check_vector(v, "v"), z_prev, T, memory)
+        integrator, filtered = self.form == "integrator", self.derivative == "filtered"
+        z1 = xi[:m] if integrator else self.initial_integrator(q)
+        z2 = xi[-m:] if filtered else None
+        # y_{d,k} does not depend on (z1, z2): the law at the previous state gives it
+        tau, y_k, detK = self.evaluate(q, v, z1, z2)
+        if memory is not None and (integrator or filtered):
+            if integrator:
+                z1 = self.tustin(z1, memory, y_k, T)
+            if z2 is not None:
                 a = 0.5 * self.filter_b * T
                 z2 = ((1 - a) * z2 + a * (memory + y_k)) / (1 + a)
-            parts.append(z2)
-        tau, _, detK = self.evaluate(q, v, z1, z2)
+            tau, _, detK = self.evaluate(q, v, z1, z2)
         self._last_det = (np.array(q, dtype=float), float(detK))  # for stop_margin
-        return tau, (np.concatenate(parts) if parts else np.zeros(0)), y_k
-
-    def _sampled_exact(
-        self, q: ArrayLike, v: ArrayLike, xi: np.ndarray, T: float, memory: FloatArray | None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """:meth:`sampled_update` of the exact derivative: y_d comes from the kernel (it does
-        not depend on z1), the torque from a second call at the updated z1."""
-        robot, m = self.robot, self._m
-        q = robot.check_vector(q)
-        v = robot.check_vector(v, "v")
-        if self.form == "integrator":
-            z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
-            fast = self._sampled_law()
-            if fast is not None:
-                if memory is not None:  # the compiled tick takes a float64 vector
-                    memory = np.ascontiguousarray(memory, dtype=float)
-                return fast(q, v, z_prev, T, memory)
-            tau, detK, y_k = self._torque_exact(q, v, z_prev)
-            if memory is not None:
-                z_prev = self.tustin(z_prev, memory, y_k, T)
-                tau, detK, _ = self._torque_exact(q, v, z_prev)
-            new_xi = z_prev
-        else:
-            tau, detK, y_k = self._torque_exact(q, v, self.initial_integrator(q))
-            new_xi = np.zeros(0)
-        self.check_det(q, detK)
-        self._last_det = (q.copy(), float(detK))  # for stop_margin
-        return tau, new_xi, y_k
+        kept = [z for z, on in ((z1, integrator), (z2, filtered)) if on and z is not None]
+        return tau, (np.concatenate(kept) if kept else np.zeros(0)), y_k
 
     def sampled_update_unchecked(
         self,
@@ -345,10 +321,8 @@ class EngineAdapter(SampledTick):
                 "(eq. (24) [z11])"
             )
         if self.derivative == "filtered":
-            if z2 is None:
-                z2_0 = self.initial_filter_state(q0, v0)
-                assert z2_0 is not None  # the filtered derivative has a filter state
-                parts.append(z2_0)
+            if z2 is None:  # the filtered derivative has a filter state
+                parts.append(cast("FloatArray", self.initial_filter_state(q0, v0)))
             else:
                 parts.append(robot.check_vector(np.atleast_1d(np.asarray(z2, float)), "z2_0", m))
         elif z2 is not None:
@@ -525,9 +499,7 @@ class EngineAdapter(SampledTick):
         except GainError:
             return None
         last = self.__dict__.get("_last_det")
-        if last is None or not bool((last[0] == q).all()):
-            return None
-        return float(last[1])
+        return float(last[1]) if last is not None and bool((last[0] == q).all()) else None
 
     def state_jump(self: _A, new: _A, xi: ArrayLike) -> FloatArray:
         """xi right after switching to ``new`` (another set point): z1 jumps by

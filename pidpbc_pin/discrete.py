@@ -68,7 +68,6 @@ from .errors import ConfigurationError
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-    from .protocols import FloatArray
     from .robot import Robot
 
 #: What ``torque_limits`` accepts: None, "urdf", a bound b (scalar or (m,)) for [-b, b], or a
@@ -377,19 +376,13 @@ class DiscretePIDPBC:
     def _vector(self, x: object, what: str) -> np.ndarray:
         return self._ctrl.robot.check_vector(x, what)
 
-    def _dynamics(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
-        """(M upper triangle, C, gravity, spring force) from one call each of crba, Coriolis,
-        gravity."""
-        return self._ctrl.robot.pinocchio_terms(q, v)
-
     def _tick_terms(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
         """The dynamics terms of this tick's state for the clamp: read back from the private
         ``pin.Data``, where the tick left them (:meth:`Robot.last_pinocchio_terms
         <pidpbc_pin.robot.Robot.last_pinocchio_terms>`), or, behind a subclass's own tick,
-        from a new pass (:meth:`_dynamics`)."""
-        if self._reuse_terms:
-            return self._ctrl.robot.last_pinocchio_terms(q)
-        return self._dynamics(q, v)
+        from a new pass (one call each of crba, Coriolis, gravity)."""
+        robot = self._ctrl.robot
+        return robot.last_pinocchio_terms(q) if self._reuse_terms else robot.pinocchio_terms(q, v)
 
     def _applied_tick(
         self, terms: _Dynamics, v: np.ndarray
@@ -404,14 +397,6 @@ class DiscretePIDPBC:
         z0, y0 = self._z1, self._y_prev
         return law.held_tick(Mu, C, gp, spring, v, z0, y0, 0.5 * self.dt, c.law_parameters)
 
-    def _kernel(
-        self, terms: _Dynamics, v: np.ndarray, z1: np.ndarray
-    ) -> tuple[FloatArray, float, FloatArray]:
-        """(tau, det K, y_d) of the compiled torque kernel on this tick's terms."""
-        c = self._ctrl
-        Mu, C, gp, spring = terms
-        return law.torque(Mu, C, gp, spring, v, z1, c.law_parameters)
-
     def _law(
         self,
         terms: _Dynamics | None,
@@ -424,7 +409,8 @@ class DiscretePIDPBC:
         c = self._ctrl
         if terms is None:
             return np.asarray(c.evaluate(q, v, z1, z2)[0], dtype=float)
-        tau, detK, _ = self._kernel(terms, v, z1)
+        Mu, C, gp, spring = terms  # the compiled torque kernel on this tick's terms
+        tau, detK, _ = law.torque(Mu, C, gp, spring, v, z1, c.law_parameters)
         c.check_det(q, detK)
         return tau
 

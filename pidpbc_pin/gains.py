@@ -148,11 +148,11 @@ def warn_if_not_stabilising(ctrl: PidPbcLike) -> None:
         margin = abs(ctrl.det_gain(ctrl.q_star)) / abs(ctrl.gains.ke) ** ctrl.robot.m
         if not margin > A5_MARGIN:
             reasons.append(("A5", f"|det K(q_u*)|/|ke|^m = {margin:.3g} <= {A5_MARGIN:g}"))
-    w_md = np.linalg.eigvalsh(ctrl.desired_inertia(ctrl.q_star))
-    if not w_md[0] / max(abs(w_md[-1]), SCALE_FLOOR) > 0:
+    w_md, md_ratio = _spectrum(ctrl.desired_inertia(ctrl.q_star))
+    if not md_ratio > 0:
         reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
-    w_h = np.linalg.eigvalsh(_vd_hessian(ctrl))
-    if not w_h[0] / max(abs(w_h[-1]), SCALE_FLOOR) > HESSIAN_RTOL:
+    w_h, h_ratio = _spectrum(_vd_hessian(ctrl))
+    if not h_ratio > HESSIAN_RTOL:
         reasons.append(
             (
                 "A7",
@@ -227,6 +227,13 @@ def _filter(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     )
 
 
+def _spectrum(mat: FloatArray) -> tuple[FloatArray, float]:
+    """Eigenvalues of a symmetric matrix, ascending, and the smallest over the largest modulus
+    (at least :data:`~pidpbc_pin.robot.SCALE_FLOOR`)."""
+    w: FloatArray = np.linalg.eigvalsh(mat)
+    return w, float(w[0] / max(abs(w[-1]), SCALE_FLOOR))
+
+
 def _vd_hessian(ctrl: PidPbcLike) -> FloatArray:
     """Hessian of V_d at q*: k_e k_u grad^2 V_u(q_u*) (+) 0 + J^T K_I J with J = Gamma(q_u*)."""
     robot, g, s = ctrl.robot, ctrl.gains, ctrl.robot.s
@@ -239,14 +246,9 @@ def _vd_hessian(ctrl: PidPbcLike) -> FloatArray:
 def _a7(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     """A7: M_d(q_u) > 0 on the samples and V_d with an isolated minimum at q* (Hessian
     positive definite); V_d(q) < V_d(q*) on a sample makes the minimum only local."""
-    ratios = []
-    for q in qs:
-        w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
-        ratios.append(w[0] / max(abs(w[-1]), SCALE_FLOOR))
-    ratios_a = np.array(ratios)
+    ratios_a = np.array([_spectrum(ctrl.desired_inertia(q))[1] for q in qs])
     md_ok = bool(ratios_a.min() > 0)
-    wH = np.linalg.eigvalsh(_vd_hessian(ctrl))
-    hess_ratio = wH[0] / max(abs(wH[-1]), SCALE_FLOOR)
+    wH, hess_ratio = _spectrum(_vd_hessian(ctrl))
     hess_ok = bool(hess_ratio > HESSIAN_RTOL)
     Vd_star = ctrl.desired_potential(ctrl.q_star)
     Vd = np.array([ctrl.desired_potential(q) for q in qs])
