@@ -144,6 +144,12 @@ class SampledTick(_Host):
         """The compiled law takes Pinocchio's terms as they are: no springs, nq = nv."""
         return not (self.robot.has_continuous_joints or self.robot.has_springs)
 
+    def _parts(self, q: ArrayLike, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
+        """(z1, z2) of xi: z1 integrated or eq. (24) [z11] at q; z2 of the filtered derivative."""
+        m, integrator = self._m, self.form == "integrator"
+        z1 = xi[:m] if integrator else self.initial_integrator(q)
+        return z1, ((xi[m:] if integrator else xi) if self.derivative == "filtered" else None)
+
     @staticmethod
     def tustin(z: np.ndarray, y_prev: np.ndarray, y: np.ndarray, period: float) -> np.ndarray:
         """Tustin's (trapezoidal) rule for :math:`\\dot z_1 = y_d` (eq. (11) [pidcon1]) over one
@@ -184,8 +190,7 @@ class SampledTick(_Host):
                 memory = np.ascontiguousarray(memory, dtype=float)
             return fast(robot.check_vector(q), robot.check_vector(v, "v"), z_prev, T, memory)
         integrator, filtered = self.form == "integrator", self.derivative == "filtered"
-        z1 = xi[:m] if integrator else self.initial_integrator(q)
-        z2 = xi[-m:] if filtered else None
+        z1, z2 = self._parts(q, xi)
         # y_{d,k} does not depend on (z1, z2): the law at the previous state gives it
         tau, y_k, detK = self.evaluate(q, v, z1, z2)
         if memory is not None and (integrator or filtered):
@@ -335,16 +340,6 @@ class EngineAdapter(SampledTick):
             return None
         return self.y_d(q0, v0)
 
-    def _parts(self, q: FloatArray, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
-        m = self._m
-        if self.form == "integrator":
-            z1 = xi[:m]
-            z2 = xi[m:] if self.derivative == "filtered" else None
-        else:
-            z1 = self.initial_integrator(q)
-            z2 = xi if self.derivative == "filtered" else None
-        return z1, z2
-
     def control(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.
         (11) [pidcon1]), dz2/dt = b (y_d - z2) (eq. (17) [appdif])."""
@@ -356,12 +351,12 @@ class EngineAdapter(SampledTick):
                 robot.check_vector(xi, "xi", self._m),
             )
         # evaluate checks what _parts slices out of xi
-        z1, z2 = self._parts(cast("FloatArray", q), cast("FloatArray", xi))
+        z1, z2 = self._parts(q, np.asarray(xi, dtype=float))
         tau, yd, _ = self.evaluate(q, v, z1, z2)
-        if z2 is None:
-            return tau, (yd if self.form == "integrator" else np.zeros(0))
-        dz2 = self.filter_b * (yd - z2)
-        return tau, (np.concatenate([yd, dz2]) if self.form == "integrator" else dz2)
+        rates = [yd] if self.form == "integrator" else []
+        if z2 is not None:
+            rates.append(self.filter_b * (yd - z2))
+        return tau, (np.concatenate(rates) if rates else np.zeros(0))
 
     def control_unchecked(
         self, q: np.ndarray, v: np.ndarray, xi: np.ndarray

@@ -230,7 +230,7 @@ def _filter(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
 def _spectrum(mat: FloatArray) -> tuple[FloatArray, float]:
     """Eigenvalues of a symmetric matrix, ascending, and the smallest over the largest modulus
     (at least :data:`~pidpbc_pin.robot.SCALE_FLOOR`)."""
-    w: FloatArray = np.linalg.eigvalsh(mat)
+    w = np.linalg.eigvalsh(mat).astype(float)
     return w, float(w[0] / max(abs(w[-1]), SCALE_FLOOR))
 
 
