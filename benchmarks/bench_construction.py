@@ -28,6 +28,7 @@ import numpy as np
 from _timing import mean_call
 
 import pidpbc_pin as pp
+from pidpbc_pin.gains import warn_if_not_stabilising
 
 #: aim: the gain check's cost per public construction [s]
 AIM_CHECK = 1e-3
@@ -59,7 +60,7 @@ def _measure(name: str, gains: pp.Gains, q: Sequence[float], number: int, repeat
         mean_call(lambda: pp.PIDPBC(robot, gains, q_star), number, repeats),
         mean_call(lambda: pp.PIDPBC(robot, gains, q_star, check_class=False), number, repeats),
         mean_call(lambda: pp.PIDPBC(robot, gains, q_star, _report=report), number, repeats),
-        mean_call(ctrl._warn_if_not_stabilising, number, repeats),
+        mean_call(lambda: warn_if_not_stabilising(ctrl), number, repeats),
     )
 
 

@@ -188,12 +188,13 @@ class SignalBatch:
         ctrl, s, m = self.ctrl, self.ctrl.robot.s, self.ctrl.robot.m
         if ctrl.form == "integrator":
             return np.ascontiguousarray(self.xi[:, :m])
-        g = ctrl.gains
-        VN = coupling_potentials(ctrl.robot, self.q[:, :s])
-        return (
-            g.ka * (self.q[:, s:] - ctrl.q_star[s:])
-            + (g.ka - g.ku) * (VN - ctrl.coupling_potential_star)
-            + ctrl.z1_equilibrium
+        return self._offset(coupling_potentials(ctrl.robot, self.q[:, :s])) + ctrl.z1_equilibrium
+
+    def _offset(self, VN: np.ndarray) -> np.ndarray:
+        """z1 - z1* of eq. (24) [z11] at the samples (N, m), from V_N(q_u) (N, m)."""
+        ctrl, s, g = self.ctrl, self.ctrl.robot.s, self.ctrl.gains
+        return g.ka * (self.q[:, s:] - ctrl.q_star[s:]) + (g.ka - g.ku) * (
+            VN - ctrl.coupling_potential_star
         )
 
     def torque(self) -> np.ndarray:
@@ -235,7 +236,6 @@ class SignalBatch:
         the applied torque (N, m) (needed for ``u`` only)."""
         ctrl = self.ctrl
         s, m = ctrl.robot.s, ctrl.robot.m
-        g = ctrl.gains
         out: dict[str, np.ndarray | None] = {}
         names = set(names)
         if "z2" in names:
@@ -245,10 +245,7 @@ class SignalBatch:
             out["u"] = t - self._grad_v()[:, s:] if ctrl.cancel_potential else t.copy()
         w = z1 = None
         if names & {"z1", "H_d", "U"}:
-            VN = self._coupling()
-            w = g.ka * (self.q[:, s:] - ctrl.q_star[s:]) + (g.ka - g.ku) * (
-                VN - ctrl.coupling_potential_star
-            )  # z1 - z1* of eq. (24) [z11]
+            w = self._offset(self._coupling())  # z1 - z1* of eq. (24) [z11]
             z1 = self.xi[:, :m].copy() if ctrl.form == "integrator" else w + ctrl.z1_equilibrium
             out["z1"] = z1
         if not names & {"y_d", "K", "det_K", "H_d", "U"}:

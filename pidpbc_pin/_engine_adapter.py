@@ -15,13 +15,19 @@ controller, so that a reader of either finds one job in it:
   of :mod:`pidpbc_pin.law` (``_make_law``, ``_make_field``, ``_make_tick``) and
   cached on the instance (dropped on pickling and on a change of form);
 * the stop condition det K(q_u) (A5 along the motion), the jump of z1 at a set-point change,
-  the auxiliary state V_N(q_u) and the recorded signals (:mod:`pidpbc_pin._diagnostics`).
+  the auxiliary state V_N(q_u), the recorded signals (:mod:`pidpbc_pin._diagnostics`),
+  pickling (the caches dropped, the read-only arrays kept read-only) and the
+  python-control system (:mod:`pidpbc_pin.iosys`).
 
-A mixin rather than an object the controller holds: the engine's protocol is a set of
-methods on the controller itself (``ctrl.control``, ``ctrl.model_field()``...), which a held
-object would have to forward one by one. The mixin reads the controller's parameters as
-attributes (declared below for the type checker) and never imports
-:mod:`pidpbc_pin.controller`, which imports it.
+Two mixins, one the base of the other: :class:`SampledTick` (``evaluate``, which the engine
+calls each step, and the sampled-data tick) and :class:`EngineAdapter` (the rest of the
+protocol). Mixins rather than an object the controller holds: the engine's protocol is a set
+of methods on the controller itself (``ctrl.control``, ``ctrl.model_field()``...), which a
+held object would have to forward one by one. They read the controller's parameters as
+attributes (``_Host``, declared for the type checker only) and never import
+:mod:`pidpbc_pin.controller`, which imports them. Whether a subclass of
+:class:`~pidpbc_pin.PIDPBC` overrides ``evaluate`` (then the compiled paths step aside and
+the subclass's law is called) is read against :class:`SampledTick`'s own.
 """
 
 from __future__ import annotations
@@ -82,7 +88,6 @@ if TYPE_CHECKING:
         def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray: ...
         def det_gain(self, q: ArrayLike) -> float: ...
         def initial_integrator(self, q: ArrayLike) -> FloatArray: ...
-        def initial_filter_state(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray | None: ...
         def check_det(self, q: np.ndarray, detK: float) -> None: ...
         def _raise_singular(self, q: np.ndarray, detK: float) -> None: ...
         def _z1_shift(self, new: PidPbcLike) -> FloatArray: ...
@@ -98,9 +103,10 @@ else:
 
 
 class SampledTick(_Host):
-    """The sampled-data tick of :class:`~pidpbc_pin.PIDPBC` (``simulate(...,
-    control_period=T)`` and :class:`~pidpbc_pin.DiscretePIDPBC`): Tustin's rule on z1 and
-    z2, the torque held over the period; a base of :class:`EngineAdapter`."""
+    """The law as the engine evaluates it, :meth:`evaluate`, and the sampled-data tick of
+    :class:`~pidpbc_pin.PIDPBC` (``simulate(..., control_period=T)`` and
+    :class:`~pidpbc_pin.DiscretePIDPBC`): Tustin's rule on z1 and z2, the torque held over
+    the period. The base of :class:`EngineAdapter`."""
 
     #: how the integrator enters the law in simulations: ``"integrator"`` (z1 integrated,
     #: eq. (11) [pidcon1]) or ``"static"`` (z1 of eq. (24) [z11] from q); see :meth:`with_form`.

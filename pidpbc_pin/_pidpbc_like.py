@@ -1,8 +1,9 @@
-"""What the modules below the controller read of a PID-PBC: the diagnostics
-(:mod:`pidpbc_pin._diagnostics`), the stepper (:mod:`pidpbc_pin.discrete`) and the closed-loop
-linearisation (:mod:`pidpbc_pin.linearization`) take the
-controller as a parameter typed by :class:`PidPbcLike` and never import
-:mod:`pidpbc_pin.controller`, which imports them (its :meth:`~pidpbc_pin.PIDPBC.diagnostics`,
+"""What the modules below the controller read of a PID-PBC: the gain conditions
+(:mod:`pidpbc_pin.gains`), the diagnostics (:mod:`pidpbc_pin._diagnostics`), the stepper
+(:mod:`pidpbc_pin.discrete`) and the closed-loop linearisation
+(:mod:`pidpbc_pin.linearization`) take the controller as a parameter typed by
+:class:`PidPbcLike` and never import :mod:`pidpbc_pin.controller`, which imports them (its
+:meth:`~pidpbc_pin.PIDPBC.check_gains`, :meth:`~pidpbc_pin.PIDPBC.diagnostics`,
 :meth:`~pidpbc_pin.PIDPBC.signal_batch`, :meth:`~pidpbc_pin.PIDPBC.discrete`,
 :meth:`~pidpbc_pin.PIDPBC.linearize` and :meth:`~pidpbc_pin.PIDPBC.poles` are one-line
 shortcuts). A :class:`~pidpbc_pin.PIDPBC` is one."""

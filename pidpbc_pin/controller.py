@@ -55,13 +55,7 @@ from ._equilibrium import EQUILIBRIUM_TOLERANCE
 from ._pidpbc_like import PidPbcLike
 from .assumptions import AssumptionReport, check_assumptions
 from .discrete import DiscretePIDPBC
-from .errors import (
-    ConfigurationError,
-    EquilibriumError,
-    GainError,
-    NotInClassError,
-    full_precision,
-)
+from .errors import ConfigurationError, EquilibriumError, GainError, NotInClassError, full_precision
 from .gains import A5_MARGIN, HESSIAN_RTOL, RHP_POLE_RTOL, VD_RTOL, GainReport
 from .law import SINGULAR_GAIN_TOLERANCE
 from .linearization import Linearization, closed_loop_linearization
@@ -581,8 +575,7 @@ class PIDPBC(EngineAdapter):
             else robot.check_vector(np.atleast_1d(z1), "z1", self._m)
         )
         Mu, C, gp, spring = robot.pinocchio_terms(q, v)
-        n, m = self._n, self._m
-        out = law.evaluate_outputs(1, n, m)
+        out = law.evaluate_outputs(1, self._n, self._m)
         law.load()
         law.evaluate_many(
             Mu[None], C[None], gp[None], spring[None], v[None], z[None], self._P, with_c, out

@@ -153,13 +153,8 @@ def warn_if_not_stabilising(ctrl: PidPbcLike) -> None:
         reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
     w_h, h_ratio = _spectrum(_vd_hessian(ctrl))
     if not h_ratio > HESSIAN_RTOL:
-        reasons.append(
-            (
-                "A7",
-                f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an "
-                "isolated minimum of V_d",
-            )
-        )
+        why = f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an isolated"
+        reasons.append(("A7", why + " minimum of V_d"))
     pole = None
     try:
         poles = ctrl.poles()

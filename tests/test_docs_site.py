@@ -108,7 +108,7 @@ def test_no_api_field_renders_a_fragment_as_its_type(site):
             found[str(page.relative_to(site))] = count
     assert not found, f"'Type:' fields: {found}"
     # the words napoleon took for a type are back in their sentence
-    text = (site / "api" / "controller.html").read_text(encoding="utf-8")
+    text = (site / "api" / "gains.html").read_text(encoding="utf-8")
     assert re.search(r"A5 in .{0,400}check_gains.{0,400}min", text, re.S)
 
 
