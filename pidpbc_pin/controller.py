@@ -37,6 +37,15 @@ equilibrium :math:`\\tau = s_a` at rest requires the integrator to settle at
 :math:`z_1^\\star = -k_e K_I^{-1} s_a` instead of 0; the initial condition of eq. (26) [z10] is
 shifted
 by that constant so that the closed loop still regulates to exactly :math:`q^\\star`.
+
+**Rooms.** This module holds :class:`Gains` and :class:`PIDPBC`'s parameters, the
+equilibrium assignment (eqs. (24)-(26) [z11, nabvu1, z10]), M_d, V_d, H_d, U and the torque,
+all through :mod:`pidpbc_pin.law`. The gain conditions A5, A7 and Lemma 1 are
+:mod:`pidpbc_pin.gains` (:meth:`PIDPBC.check_gains` calls it); what the simulation engine
+calls of a controller (its state, the compiled field and tick, the stop condition, the
+recorded signals) is the base :class:`~pidpbc_pin._engine_adapter.EngineAdapter`; the
+linearisation, its poles and the stepper are :mod:`pidpbc_pin.linearization` and
+:mod:`pidpbc_pin.discrete` behind one-line methods. None of them imports this module.
 """
 
 from __future__ import annotations

@@ -104,7 +104,7 @@ def test_a_singular_law_at_q_star_is_refused_by_the_gain_room(ctrl):
         def det_gain(self, q):
             return 0.0
 
-    with pytest.raises(pp.GainError, match=r"det K\(q_u\*\) = 0: .* A5 fails"):
+    with pytest.raises(pp.GainError, match=r"det K\(q_u\*\) = 0: .*\(A5 fails\)"):
         gains.require_well_posed(Singular())
     Singular.derivative = "filtered"
     gains.require_well_posed(Singular())
