@@ -48,7 +48,7 @@ from .iosys import controller_iosystem
 from .protocols import FloatArray
 from .robot import Robot
 
-__all__ = ["EngineAdapter"]
+__all__ = ["EngineAdapter", "SampledTick"]
 
 #: ``control_unchecked(q, v, xi) -> (tau, xi_dot)``
 Law: TypeAlias = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
