@@ -98,8 +98,9 @@ def test_sampled_step_is_the_general_step(case, plant):
     assert stepper.fast is not None
     for x in _states(loop, np.random.default_rng(1)):
         for h in (1e-3, 3.7e-4):
-            a, b = stepper.fast(x, h), stepper._step(0.0, x, h)
+            (a, big), (b, _) = stepper.fast(0.0, x, h), stepper.general(0.0, x, h)
             assert _close(a, b), (ctrl.robot.name, a - b)
+            assert big == float(np.abs(a[: 2 * loop.n]).max())
 
 
 def test_sampled_step_keeps_the_general_path_with_damping_or_a_time_varying_disturbance(case):

@@ -71,7 +71,7 @@ from .closed_loop import (
     stop_message,
 )
 from .engine import ENGINES, simulate
-from .sampled import _Ticker, _ticks
+from .sampled import _Ticker, march
 
 if TYPE_CHECKING:
     import types
@@ -466,12 +466,6 @@ def _vector(x: ArrayLike, size: int, what: str, names: Sequence[str] = ()) -> Fl
 
 
 # ---------------------------------------------------------------------------- the loop
-class _Stopped(Exception):
-    def __init__(self, stop: Stop) -> None:
-        super().__init__(stop.status)
-        self.stop = stop
-
-
 class _MujocoRun:
     """The sampled-data loop of the engine's :class:`ClosedLoop` with MuJoCo as the plant.
 
@@ -536,7 +530,9 @@ class _MujocoRun:
         x[:n] = d.qpos[plant.qpos_index]
         x[n : 2 * n] = d.qvel[plant.dof_index]
 
-    def integrate(self, t0: float, x: FloatArray, t1: float, t_out: FloatArray) -> None:
+    def integrate(
+        self, t0: float, x: FloatArray, t1: float, t_out: FloatArray
+    ) -> tuple[None, FloatArray]:
         """From t0 to t1 [s] (consecutive instants), recording the samples ``t_out`` in
         (t0, t1); x is the loop's state, read and checked at t1."""
         n_steps = max(1, math.ceil((t1 - t0) / self.h - 1e-9))
@@ -570,6 +566,7 @@ class _MujocoRun:
         self.check(t1, x)
         if self.report is not None:
             self.report(t1)
+        return None, x
 
     def sample(self, d: mujoco.MjData, ta: float, ts: float, x: FloatArray) -> None:
         """Record the state at ts [s] inside the step of ``d`` that starts at ta: one MuJoCo
@@ -598,9 +595,9 @@ class _MujocoRun:
         bound = loop.opts.max_state_norm
         if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
             if not np.all(np.isfinite(xs)):
-                raise _Stopped(Stop("nan", t, x.copy(), "the MuJoCo state"))
+                raise NonFinite(t, x.copy(), "the MuJoCo state")
             if float(np.max(np.abs(xs))) >= bound:
-                raise _Stopped(Stop("diverged", t, x.copy(), ""))
+                raise NonFinite(t, x.copy(), "", "diverged")
 
     def record(self, t: float, x: FloatArray) -> None:
         """Keep the sample (t, x), with MuJoCo's qacc under the force applied in its step."""
@@ -611,46 +608,16 @@ class _MujocoRun:
         self.qdd.append(d.qacc[plant.dof_index].copy())
 
     def tick(self, t: float, x: FloatArray) -> None:
-        try:
-            self.ticker.tick(t, x)
-        except NonFinite as exc:
-            raise _Stopped(Stop(exc.status, exc.t, exc.x, exc.what)) from exc
+        self.ticker.tick(t, x)
         self.apply()
 
     def run(self) -> Stop | None:
-        """Run every segment, as :func:`~pidpbc_pin.simulation.sampled.run_sampled` does;
-        returns the engine's ``Stop`` or None."""
-        loop = self.loop
-        o = loop.opts
-        grid = o.grid
-        grid_set = set(grid.tolist())
-        x = loop.initial_state()
+        """Every segment, on the schedule of the Pinocchio engine's sampled-data mode
+        (:func:`~pidpbc_pin.simulation.sampled.march`); the engine's ``Stop`` or None."""
         try:
-            for seg in range(len(o.controllers)):
-                ta, tb = o.bounds[seg], o.bounds[seg + 1]
-                if seg > 0:
-                    loop.switch(seg, x)
-                inner = grid[(grid > ta) & (grid < tb)]
-                ticks = _ticks(ta, tb, o.period, grid)
-                tick_set = set(ticks)
-                edges = sorted(set([ta] + ticks))
-                ends = [*edges[1:], tb]
-                k_ends = np.searchsorted(inner, ends, side="left").tolist()
-                k0 = 0
-                for j, te in enumerate(edges):
-                    if te in tick_set:
-                        self.tick(te, x)
-                    if j == 0 or te in grid_set:
-                        self.record(te, x)
-                    k1 = k_ends[j]
-                    while k0 < k1 and inner[k0] <= te:
-                        k0 += 1
-                    self.integrate(te, x, ends[j], inner[k0:k1])
-                    k0 = k1
-                self.record(tb, x)
-        except _Stopped as stopped:
-            return stopped.stop
-        return None
+            return march(self.loop, self.tick, self.record, self.integrate)[0]
+        except NonFinite as exc:
+            return Stop(exc.status, exc.t, exc.x, exc.what)
 
 
 def run_mujoco(o: Options) -> Trajectory:

@@ -29,7 +29,7 @@ _rk4 = LazyModule("pidpbc_pin._kernels_numba")
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
-    from ..protocols import FloatArray
+    from ..protocols import FloatArray, IntArray
     from .protocol import Controller, SupportsStop
 
 __all__ = ["MAX_FIXED_STEP", "run_sampled"]
@@ -120,6 +120,37 @@ class _Ticker:
             self.stepper.hold(tau)
 
 
+#: One RK4 step: (t, x, h) -> (x(t + h), max |x(t + h)[:2n]|).
+_Step = Callable[[float, "FloatArray", float], tuple["FloatArray", float]]
+
+
+def rk4_step(n: int, perm: IntArray, accel: Callable[..., object]) -> _Step:
+    """One RK4 step of the field ``accel(t, x, q, w, out)`` (``out`` <- dw/dt for x = (q, w)
+    in the field's order, q = x[:n] and w[:n] = x[n:2n] views of x), by the compiled
+    arithmetic of :mod:`pidpbc_pin._kernels_numba` on buffers made once: the state taken in
+    the field's order (``x[perm]``) and the step's end given back in the caller's."""
+    dim = perm.shape[0]
+    X0, X2, X3, X4 = (np.empty(dim) for _ in range(4))
+    Q0, Q2, Q3, Q4 = (X[:n] for X in (X0, X2, X3, X4))
+    V0, V2, V3, V4 = (X[n : 2 * n] for X in (X0, X2, X3, X4))
+    A1, A2, A3, A4 = (np.empty(dim - n) for _ in range(4))
+    gather, stage, finish = _rk4.rk4_gather, _rk4.rk4_stage, _rk4.rk4_finish
+
+    def step(t: float, x: FloatArray, h: float) -> tuple[FloatArray, float]:
+        hh = 0.5 * h
+        gather(x, perm, X0)
+        accel(t, X0, Q0, V0, A1)
+        stage(X0, X0, A1, hh, n, X2)
+        accel(t + hh, X2, Q2, V2, A2)
+        stage(X0, X2, A2, hh, n, X3)
+        accel(t + hh, X3, Q3, V3, A3)
+        stage(X0, X3, A3, h, n, X4)
+        accel(t + h, X4, Q4, V4, A4)
+        return finish(X0, X2, X3, X4, A1, A2, A3, A4, h / 6.0, n, perm)  # type: ignore[no-any-return]
+
+    return step
+
+
 class _FixedStep:
     """Classical Runge-Kutta 4 over one tick interval, with output samples and events.
 
@@ -131,117 +162,90 @@ class _FixedStep:
     The divergence bound is watched after every step (its crossing located by Brent's
     method on that partial step); the controller's stop margin at every tick, where the
     law is evaluated (the run stops at the first tick where it falls below the threshold).
+
+    Every step is one :class:`_Rk4`: on ``pin.aba`` under the held generalised force in
+    Pinocchio's joint order where the plant allows it (no damping, no time-varying
+    disturbance, no auxiliary state: the force is constant over the tick), else on the
+    engine's checked vector field :meth:`ClosedLoop.rhs`, which also redoes a non-finite
+    step of the former to name its cause.
     """
 
     def __init__(self, loop: ClosedLoop, report: Callable[[float], None] | None) -> None:
         o = loop.opts
         self.loop, self.report = loop, report
         self.h = min(o.period, o.max_step, MAX_FIXED_STEP)
-        self.events = [loop.norm_event]  # the stop margin is checked at the ticks
         self.budget = np.inf if o.max_steps is None else o.max_steps
-        self.max_steps = o.max_steps
-        self.fast: Callable[[FloatArray, float], FloatArray] | None = None
-        self._force: FloatArray | None = None
-        self._last_event: tuple[FloatArray, list[float]] | None = None
-        self._fast_plain = self._fast_applies()
-        self._norm: tuple[FloatArray, float] | None = None  # (x, max |x|) of the last step
-        self._gen = np.zeros(loop.n)
+        n, rhs = loop.n, loop.rhs
+
+        def field(t: float, x: FloatArray, q: FloatArray, w: FloatArray, out: FloatArray) -> None:
+            out[:] = rhs(t, x)[n:]
+
+        self.general = rk4_step(n, np.arange(loop.dim), field)
+        self._force = np.zeros(n)  # the held generalised force, in Pinocchio's joint order
+        self.fast = self._make_fast() if self._fast_applies() else None
+        self._last: tuple[FloatArray, float] | None = None  # (x, event value) of the last step
+        self.hold(loop.held_tau)
 
     def _fast_applies(self) -> bool:
-        loop = self.loop
-        p = loop.plant
+        loop, p = self.loop, self.loop.plant
         return (
             p.direct_aba
             and p.D is None
             and p.disturbance_function is None
             and loop.n_aux == 0
-            and not loop.opts.record_dissipation
             and loop.dim == 2 * loop.n
         )
 
+    def _make_fast(self) -> _Step:
+        loop, p = self.loop, self.loop.plant
+        n, model, data, aba, force = loop.n, p.robot.model, p.robot.data, pin.aba, self._force
+        inv = np.arange(n) if p.permutation is None else p.permutation[0]
+
+        def field(t: float, x: FloatArray, q: FloatArray, v: FloatArray, out: FloatArray) -> None:
+            out[:] = aba(model, data, q, v, force)
+
+        return rk4_step(n, np.concatenate([inv, n + inv]), field)
+
     def hold(self, tau: FloatArray) -> None:
-        """The torque held over the next tick: with a constant generalised force over the
-        tick (no damping, no time-varying disturbance) the RK4 step calls ``pin.aba``
-        directly in Pinocchio's joint order, bit for bit the step of the general vector
-        field (the same operations on the same numbers, permuted)."""
-        if not self._fast_plain:
+        """The torque held over the next tick, as the fast step's generalised force in
+        Pinocchio's joint order."""
+        if self.fast is None:
             return
         p = self.loop.plant
-        gen = self._gen
+        gen = np.zeros(self.loop.n)
         gen[p.s :] = tau if p.limits is None else p.saturate(tau)
         if p.disturbance_constant is not None:
             gen[p.s :] += p.disturbance_constant
-        self._force = gen.copy() if p.permutation is None else gen[p.permutation[0]]
-        if self.fast is None:
-            self.fast = self._make_fast()
+        self._force[:] = gen if p.permutation is None else gen[p.permutation[0]]
 
-    def _make_fast(self) -> Callable[[FloatArray, float], FloatArray]:
-        """The step of :meth:`step` on ``pin.aba`` with its arithmetic compiled
-        (:mod:`pidpbc_pin._kernels_numba`)."""
-        rk4_gather, rk4_stage, rk4_finish = _rk4.rk4_gather, _rk4.rk4_stage, _rk4.rk4_finish
-        loop, p = self.loop, self.loop.plant
-        n, monitor, model, data = loop.n, loop.monitor, p.robot.model, p.robot.data
-        inv, idx = p.permutation if p.permutation is not None else (np.arange(n), np.arange(n))
-        aba, stepper = pin.aba, self
-        q, v, q2, v2, q3, v3, q4, v4 = (np.empty(n) for _ in range(8))
-        a1, a2, a3 = np.empty(n), np.empty(n), np.empty(n)
-
-        def fast(x: FloatArray, h: float) -> FloatArray:
-            force = stepper._force
-            rk4_gather(x, inv, q, v)
-            hh = 0.5 * h
-            a1[:] = aba(model, data, q, v, force)
-            rk4_stage(q, v, v, a1, hh, q2, v2)
-            a2[:] = aba(model, data, q2, v2, force)
-            rk4_stage(q, v, v2, a2, hh, q3, v3)
-            a3[:] = aba(model, data, q3, v3, force)
-            rk4_stage(q, v, v3, a3, h, q4, v4)
-            a4 = aba(model, data, q4, v4, force)
-            monitor.nfev += 4
-            out, big = rk4_finish(q, v, v2, v3, v4, a1, a2, a3, a4, h / 6.0, idx)
-            stepper._norm = (out, big)
-            return out
-
-        return fast
-
-    def step(self, t: float, x: FloatArray, h: float) -> FloatArray:
-        """One RK4 step of length h from (t, x)."""
+    def step(self, t: float, x: FloatArray, h: float) -> tuple[FloatArray, float]:
+        """One RK4 step of length h from (t, x): (the state, max |state[:2n]|)."""
         if self.fast is not None:
-            xb = self.fast(x, h)
-            if finite(xb):
-                return xb
+            xb, big = self.fast(t, x, h)
+            self.loop.monitor.nfev += 4
+            if math.isfinite(big):
+                return xb, big
             # a non-finite step: redo it on the general vector field, which names the cause
-        return self._step(t, x, h)
+        return self.general(t, x, h)
 
-    def _step(self, t: float, x: FloatArray, h: float) -> FloatArray:
-        f = self.loop.rhs
-        k1 = f(t, x)
-        k2 = f(t + 0.5 * h, x + (0.5 * h) * k1)
-        k3 = f(t + 0.5 * h, x + (0.5 * h) * k2)
-        k4 = f(t + h, x + h * k3)
-        return x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    def _event(
+        self, ta: float, xa: FloatArray, tb: float, xb: FloatArray, big: float
+    ) -> Stop | None:
+        """The crossing of the divergence bound max |x[:2n]| = max_state_norm in the step."""
+        loop = self.loop
+        last = self._last
+        ga = last[1] if last is not None and last[0] is xa else loop.norm_event(ta, xa)
+        gb = loop.opts.max_state_norm - big
+        self._last = (xb, gb)
+        if not (ga > 0 and gb <= 0):
+            return None
+        from scipy.optimize import brentq
 
-    def _event(self, ta: float, xa: FloatArray, tb: float, xb: FloatArray) -> Stop | None:
-        stop = None
-        last = self._last_event  # the values at the end of the previous step, if it is xa
-        g_a = last[1] if last is not None and last[0] is xa else [ev(ta, xa) for ev in self.events]
-        norm = self._norm
-        if norm is not None and norm[0] is xb:  # max |x| came with the compiled step
-            g_b = [self.loop.opts.max_state_norm - norm[1]]
-        else:
-            g_b = [ev(tb, xb) for ev in self.events]
-        self._last_event = (xb, g_b)
-        for ev, ga, gb in zip(self.events, g_a, g_b, strict=True):
-            if ga > 0 and gb <= 0:
-                from scipy.optimize import brentq
+        def g(tt: float) -> float:
+            return loop.opts.max_state_norm - self.step(ta, xa, tt - ta)[1]
 
-                def g(tt: float, ev: Callable[[float, FloatArray], float] = ev) -> float:
-                    return ev(tt, self.step(ta, xa, tt - ta))
-
-                root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=_RTOL))
-                if stop is None or root < stop.t:
-                    stop = Stop("diverged", root, self.step(ta, xa, root - ta), "")
-        return stop
+        root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=_RTOL))
+        return Stop("diverged", root, self.step(ta, xa, root - ta)[0], "")
 
     def _failed(self, ta: float, xa: FloatArray) -> Stop:
         mon = self.loop.monitor
@@ -259,22 +263,21 @@ class _FixedStep:
         for j in range(n_steps):
             if self.budget <= 0:
                 detail = (
-                    f"the step budget max_steps = {self.max_steps} is exhausted (the "
-                    "closed loop needs ever smaller steps: very fast or nearly singular "
-                    "motion)"
+                    f"the step budget max_steps = {self.loop.opts.max_steps} is exhausted (the "
+                    "closed loop needs ever smaller steps: very fast or nearly singular motion)"
                 )
                 return Stop("integration_failed", t0 + j * h, x.copy(), detail), x
             self.budget -= 1
             ta = t0 + j * h
             tb = t1 if j == n_steps - 1 else t0 + (j + 1) * h
-            xb = self.step(ta, x, tb - ta)
+            xb, big = self.step(ta, x, tb - ta)
             if not finite(xb):
                 return self._failed(ta, x), x
-            stop = self._event(ta, x, tb, xb)
+            stop = self._event(ta, x, tb, xb, big)
             t_hi = tb if stop is None else stop.t
             while k_out < t_out.size and t_out[k_out] <= t_hi:
                 ts = float(t_out[k_out])
-                self.loop.record(ts, xb if ts == tb else self.step(ta, x, ts - ta))
+                self.loop.record(ts, xb if ts == tb else self.step(ta, x, ts - ta)[0])
                 k_out += 1
             if stop is not None:
                 return stop, stop.x
@@ -284,17 +287,20 @@ class _FixedStep:
         return None, x
 
 
-def run_sampled(
-    loop: ClosedLoop, report: Callable[[float], None] | None
+def march(
+    loop: ClosedLoop,
+    tick: Callable[[float, FloatArray], None],
+    record: Callable[[float, FloatArray], None],
+    integrate: Callable[[float, FloatArray, float, FloatArray], tuple[Stop | None, FloatArray]],
 ) -> tuple[Stop | None, FloatArray]:
-    """Integrate the sampled-data closed loop; returns (stop or None, final state)."""
+    """The sampled-data schedule of both engines: every segment's instants (the ticks of
+    :func:`_ticks`, its ends), a tick at each tick instant, a sample at the output times
+    among them, and ``integrate(te, x, tn, t_out)`` between consecutive instants with the
+    output times strictly inside; returns (stop or None, final state)."""
     o = loop.opts
     x = loop.initial_state()
     grid = o.grid
     grid_set = set(grid.tolist())
-    ticker = _Ticker(loop)
-    stepper = _FixedStep(loop, report)
-    ticker.stepper = stepper
     for seg in range(len(o.controllers)):
         ta, tb = o.bounds[seg], o.bounds[seg + 1]
         if seg > 0:
@@ -302,22 +308,30 @@ def run_sampled(
         inner = grid[(grid > ta) & (grid < tb)]
         ticks = _ticks(ta, tb, o.period, grid)
         tick_set = set(ticks)
-        edges = sorted(set([ta] + ticks))
-        k0 = 0
-        ends = edges[1:] + [tb]
+        edges = sorted({ta, *ticks})
+        ends = [*edges[1:], tb]
         k_ends = np.searchsorted(inner, ends, side="left").tolist()
+        k0 = 0
         for j, te in enumerate(edges):
-            tn = ends[j]
             if te in tick_set:
-                ticker.tick(te, x)
+                tick(te, x)
             if j == 0 or te in grid_set:
-                loop.record(te, x)
+                record(te, x)
             k1 = k_ends[j]
             while k0 < k1 and inner[k0] <= te:
                 k0 += 1
-            stop, x = stepper.integrate(te, x, tn, inner[k0:k1])
+            stop, x = integrate(te, x, ends[j], inner[k0:k1])
             k0 = k1
             if stop is not None:
                 return stop, x
-        loop.record(tb, x)
+        record(tb, x)
     return None, x
+
+
+def run_sampled(
+    loop: ClosedLoop, report: Callable[[float], None] | None
+) -> tuple[Stop | None, FloatArray]:
+    """Integrate the sampled-data closed loop; returns (stop or None, final state)."""
+    ticker = _Ticker(loop)
+    stepper = ticker.stepper = _FixedStep(loop, report)
+    return march(loop, ticker.tick, loop.record, stepper.integrate)
