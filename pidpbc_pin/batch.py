@@ -45,8 +45,8 @@ import uuid
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, NamedTuple, Protocol, TypeAlias, TypedDict, cast, overload
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeAlias, TypedDict, cast, overload
 
 import numpy as np
 
@@ -104,14 +104,6 @@ class Settling(TypedDict, total=False):
     coordinates: Iterable[str | int] | str | int | None
     absolute: float | Sequence[float] | None
     reference: str
-
-
-class _Bar(Protocol):
-    """The progress bar as the batch uses it (``tqdm.auto.tqdm``)."""
-
-    def update(self, n: int) -> object: ...
-
-    def close(self) -> None: ...
 
 
 # Per-run arguments of simulate_many -> the simulate() keyword each one feeds.
@@ -285,20 +277,14 @@ class BatchResult(Result):
                 raise IndexError(f"run index {i} out of range for a batch of {len(self)} runs")
             return self._row(i % len(self))
         idx = self._indices(key)
-        cols = {name: getattr(self, name)[idx] for name in self._COLUMNS}
-        trajs = None if self.trajectories is None else tuple(self.trajectories[i] for i in idx)
-        return BatchResult(
+        return replace(
+            self,
             status=tuple(self.status[i] for i in idx),
             message=tuple(self.message[i] for i in idx),
-            **cols,
-            trajectories=trajs,
-            coordinate_names=self.coordinate_names,
-            actuated_names=self.actuated_names,
-            robot_name=self.robot_name,
-            backend=self.backend,
-            workers=self.workers,
-            chunk_size=self.chunk_size,
-            elapsed=self.elapsed,
+            **{name: getattr(self, name)[idx] for name in self._COLUMNS},
+            trajectories=None
+            if self.trajectories is None
+            else tuple(self.trajectories[i] for i in idx),
         )
 
     def _indices(self, key: object) -> np.ndarray:
@@ -319,22 +305,14 @@ class BatchResult(Result):
         return arr % max(len(self), 1)
 
     def _row(self, i: int) -> RunSummary:
+        columns = {name: getattr(self, name) for name in self._COLUMNS}
         return RunSummary(
             index=i,
             status=self.status[i],
             message=self.message[i],
-            q0=self.q0[i],
-            v0=self.v0[i],
-            final_error=self.final_error[i],
-            error_norm=float(self.error_norm[i]),
-            settling_time=float(self.settling_time[i]),
-            peak_torque=self.peak_torque[i],
-            t_end=float(self.t_end[i]),
-            nfev=int(self.nfev[i]),
-            wall_time=float(self.wall_time[i]),
-            cpu_time=float(self.cpu_time[i]),
+            # a row of an (N, k) column, a Python scalar of an (N,) one
+            **{name: col[i].item() if col.ndim == 1 else col[i] for name, col in columns.items()},
             trajectory=None if self.trajectories is None else self.trajectories[i],
-            converged=bool(self.converged[i]),
         )
 
     # ------------------------------------------------------------------ queries
@@ -391,26 +369,18 @@ class BatchResult(Result):
             ) from exc
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
         act = self.actuated_names or tuple(f"tau{i}" for i in range(self.peak_torque.shape[1]))
-        cols: dict[str, object] = {
-            "status": list(self.status),
-            "converged": self.converged.copy(),
-            "message": list(self.message),
-        }
-        for key, arr, labels in (
-            ("q0", self.q0, names),
-            ("v0", self.v0, names),
-            ("error", self.final_error, names),
-        ):
-            for j, lab in enumerate(labels):
-                cols[f"{key}[{lab}]"] = arr[:, j]
-        cols["error_norm"] = self.error_norm
-        cols["settling_time"] = self.settling_time
-        for j, lab in enumerate(act):
-            cols[f"peak_tau[{lab}]"] = self.peak_torque[:, j]
-        cols["t_end"] = self.t_end
-        cols["nfev"] = self.nfev
-        cols["wall_time"] = self.wall_time
-        cols["cpu_time"] = self.cpu_time
+        cols: dict[str, object] = {"status": list(self.status), "converged": self.converged.copy()}
+        cols["message"] = list(self.message)
+        for key, labels in (("q0", names), ("v0", names), ("final_error", names),
+                            ("error_norm", None), ("settling_time", None), ("peak_torque", act),
+                            ("t_end", None), ("nfev", None), ("wall_time", None),
+                            ("cpu_time", None)):  # fmt: skip
+            arr = getattr(self, key)
+            if labels is None:
+                cols[key] = arr
+            else:  # a column per joint, named as the short names of the docstring
+                short = {"final_error": "error", "peak_torque": "peak_tau"}.get(key, key)
+                cols.update({f"{short}[{lab}]": arr[:, j] for j, lab in enumerate(labels)})
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="run"))
 
     # ------------------------------------------------------------------ Result hooks
@@ -548,31 +518,12 @@ def _ranges(indices: np.ndarray, shown: int = 4) -> str:
 
 
 # ---------------------------------------------------------------------------- the workers
-class _Row(NamedTuple):
-    """The summary of one run, as a worker makes it."""
-
-    run: int
-    status: str
-    message: str
-    final_error: np.ndarray
-    error_norm: float
-    settling_time: float
-    peak_torque: np.ndarray
-    t_end: float
-    nfev: int
-    wall_time: float = float("nan")
-    cpu_time: float = float("nan")
-    trajectory: Trajectory | None = None
-    converged: bool = False
-
-
 class _Rows(NamedTuple):
     """What a worker sends back for one task: its runs' summary rows as columns.
 
-    ``values`` holds, per run, ``final_error`` (n), ``peak_torque`` (m), then ``error_norm``,
-    ``settling_time``, ``t_end``, ``wall_time``, ``cpu_time`` and ``converged`` (1.0 or 0.0):
-    one float64 buffer a task,
-    so that a row costs its message and about 100 bytes, whatever n and m.
+    ``values`` holds, per run, ``final_error`` (n), ``peak_torque`` (m), then the
+    :data:`_SCALARS` (``converged`` as 1.0 or 0.0): one float64 buffer a task, so that a row
+    costs its message and about 100 bytes, whatever n and m.
     """
 
     run: np.ndarray
@@ -584,21 +535,19 @@ class _Rows(NamedTuple):
 
 
 _SCALARS = ("error_norm", "settling_time", "t_end", "wall_time", "cpu_time", "converged")
+#: One run's row: (index, status, message, values, nfev, trajectory or None).
+_Row: TypeAlias = "tuple[int, str, str, np.ndarray, int, Trajectory | None]"
 
 
-def _pack(rows: Sequence[_Row], n: int, m: int, keep: bool) -> _Rows:
-    values = np.empty((len(rows), n + m + len(_SCALARS)))
-    for k, r in enumerate(rows):
-        values[k, :n] = r.final_error
-        values[k, n : n + m] = r.peak_torque
-        values[k, n + m :] = [getattr(r, name) for name in _SCALARS]
+def _pack(rows: Sequence[_Row], keep: bool) -> _Rows:
+    run, status, message, values, nfev, trajectories = zip(*rows, strict=True)
     return _Rows(
-        np.array([r.run for r in rows], dtype=np.int64),
-        tuple(r.status for r in rows),
-        tuple(r.message for r in rows),
-        values,
-        np.array([r.nfev for r in rows], dtype=np.int64),
-        tuple(r.trajectory for r in rows) if keep else None,
+        np.array(run, dtype=np.int64),
+        status,
+        message,
+        np.array(values, dtype=float),
+        np.array(nfev, dtype=np.int64),
+        trajectories if keep else None,
     )
 
 
@@ -606,30 +555,15 @@ def _pack(rows: Sequence[_Row], n: int, m: int, keep: bool) -> _Rows:
 _Chunk: TypeAlias = "list[tuple[int, np.ndarray, np.ndarray, Keywords]]"
 
 
-def _no_result(index: int, status: str, message: str, n: int, m: int) -> _Row:
-    """The row of a run without a trajectory (``"error"``, ``"missing"``): NaN values."""
-    nan_n, nan_m = np.full(n, np.nan), np.full(m, np.nan)
-    return _Row(index, status, message, nan_n, np.nan, np.nan, nan_m, np.nan, 0)
-
-
-def _summarise(index: int, traj: Trajectory, settling: Settling) -> _Row:
+def _summary(traj: Trajectory, settling: Settling) -> list[float]:
+    """final_error, peak_torque, error_norm, settling_time, t_end of a run (NaN for a torque
+    column without a finite sample)."""
     err = np.asarray(traj.final_error(), dtype=float)
     tau = np.abs(np.asarray(traj.tau, dtype=float))
     finite = np.isfinite(tau)
     peak = np.where(finite.any(axis=0), np.where(finite, tau, -np.inf).max(axis=0), np.nan)
     ts = traj.settling_time(**settling) if traj.success else float("nan")
-    return _Row(
-        index,
-        traj.status,
-        traj.message,
-        err,
-        float(np.linalg.norm(err)),
-        float(ts),
-        peak,
-        traj.t_end,
-        int(traj.nfev),
-        converged=traj.converged,
-    )
+    return [*err, *peak, float(np.linalg.norm(err)), float(ts), traj.t_end]
 
 
 def _run_chunk(
@@ -645,23 +579,22 @@ def _run_chunk(
     ``ctrl`` (the caller has it), so that no copy of the robot travels back.
     """
     n, m = ctrl.robot.n, ctrl.robot.m
-    rows = []
+    rows: list[_Row] = []
     for index, q0, v0, extra in jobs:
         wall0, cpu0 = time.perf_counter(), time.process_time()
-        traj = None
         try:
             traj = simulate(ctrl, q0, v0=v0, **{**common, **extra})
-            row = _summarise(index, traj, settling)
+            status, message, nfev = traj.status, traj.message, int(traj.nfev)
+            values, converged = _summary(traj, settling), traj.converged
         except Exception as exc:  # one bad run must not stop the batch: it is its row's status
-            row = _no_result(index, "error", f"{type(exc).__name__}: {exc}", n, m)
+            traj, status, message, nfev = None, "error", f"{type(exc).__name__}: {exc}", 0
+            values, converged = [math.nan] * (n + m + 3), False
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-        if traj is not None and keep:
-            if traj.controller is ctrl:  # the caller has it: no copy of the robot travels back
-                traj.controller = None
-        else:
-            traj = None
-        rows.append(row._replace(wall_time=wall, cpu_time=cpu, trajectory=traj))
-    return _pack(rows, n, m, keep)
+        if traj is not None and keep and traj.controller is ctrl:
+            traj.controller = None  # the caller has it: no copy of the robot travels back
+        row = np.array([*values, wall, cpu, float(converged)])
+        rows.append((index, status, message, row, nfev, traj if keep else None))
+    return _pack(rows, keep)
 
 
 # ---------------------------------------------------------------------------- shipping
@@ -711,13 +644,6 @@ def _received(shipped: _Shipped) -> Controller:
     return ctrl
 
 
-def _run_shipped(
-    shipped: _Shipped, common: Keywords, jobs: _Chunk, keep: bool, settling: Settling
-) -> _Rows:
-    """:func:`_run_chunk` in a worker, on this thread's copy of the shipped controller."""
-    return _run_chunk(_received(shipped), common, jobs, keep, settling)
-
-
 #: How often a joblib worker process checks that the process driving the batch still runs [s].
 _PARENT_POLL = 0.25
 _WATCHED: list[int] = []  # the driver this worker process watches (once a process)
@@ -744,17 +670,20 @@ def _end_with_driver(driver: int) -> None:
     threading.Thread(target=watch, name="pidpbc_pin-driver-watch", daemon=True).start()
 
 
-def _run_local(
-    driver: int,
+def _run_shipped(
     shipped: _Shipped,
     common: Keywords,
     jobs: _Chunk,
     keep: bool,
     settling: Settling,
+    driver: int | None = None,
 ) -> _Rows:
-    """:func:`_run_shipped` in a joblib worker process, which ends when ``driver`` does."""
-    _end_with_driver(driver)
-    return _run_shipped(shipped, common, jobs, keep, settling)
+    """:func:`_run_chunk` in a worker, on this thread's copy of the shipped controller; in
+    a joblib worker process (``driver``: the pid of the process driving the batch), which
+    ends when the driver does."""
+    if driver is not None:
+        _end_with_driver(driver)
+    return _run_chunk(_received(shipped), common, jobs, keep, settling)
 
 
 # ---------------------------------------------------------------------------- validation
@@ -983,13 +912,6 @@ def _settling(settling: Mapping[str, object] | None) -> Settling:
             "settling must be a dict of Trajectory.settling_time keywords, got "
             f"{type(settling).__name__}"
         )
-    out = dict(settling)
-    _check_settling(out)
-    _check_settling_values(out)
-    return cast(Settling, out)  # keys checked against settling_time's, values above
-
-
-def _check_settling(settling: Mapping[str, object]) -> None:
     accepted = set(inspect.signature(Trajectory.settling_time).parameters) - {"self"}
     unknown = set(settling) - accepted
     if unknown:
@@ -997,9 +919,6 @@ def _check_settling(settling: Mapping[str, object]) -> None:
             f"settling has {sorted(unknown)}; Trajectory.settling_time accepts "
             + ", ".join(sorted(accepted))
         )
-
-
-def _check_settling_values(settling: Mapping[str, object]) -> None:
     band = settling.get("band", 0.02)
     if not (isinstance(band, (int, float, np.floating)) and math.isfinite(band) and band > 0):
         raise ConfigurationError(f"settling band must be finite and > 0, got {band!r}")
@@ -1014,6 +933,7 @@ def _check_settling_values(settling: Mapping[str, object]) -> None:
         raise ConfigurationError(
             f"settling reference must be 'initial' or 'peak', got {settling['reference']!r}"
         )
+    return cast(Settling, dict(settling))  # keys checked against settling_time's, values above
 
 
 def _simulate_defaults() -> Keywords:
@@ -1062,7 +982,7 @@ def _chunks(plan: _Plan, size: int) -> list[_Chunk]:
     return [jobs[k : k + size] for k in range(0, len(jobs), size)]
 
 
-def _progress_bar(show: bool | None, total: int, tasks: int) -> _Bar | None:
+def _progress_bar(show: bool | None, total: int, tasks: int) -> _progress.Bar | None:
     """A tqdm bar counting runs, or None. ``None``: shown when stderr is a terminal and the
     batch has more than one task."""
     if show is None:
@@ -1072,7 +992,7 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> _Bar | None:
     return _progress.make_bar("simulate_many", total, "run")
 
 
-def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _Bar | None) -> None:
+def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _progress.Bar | None) -> None:
     """Append the tasks' results to ``out`` as they come (any order), counted on the progress
     bar: whatever stops the batch, ``out`` holds every task that came back before."""
     for rows in results:
@@ -1087,7 +1007,7 @@ def _run_serial(
     chunks: list[_Chunk],
     keep: bool,
     out: list[_Rows],
-    bar: _Bar | None,
+    bar: _progress.Bar | None,
 ) -> None:
     # one run a call, so that Ctrl-C keeps every run finished before it (a row costs its
     # packing, about 10 us, beside a run's milliseconds)
@@ -1101,7 +1021,7 @@ def _run_joblib(
     chunks: list[_Chunk],
     keep: bool,
     out: list[_Rows],
-    bar: _Bar | None,
+    bar: _progress.Bar | None,
     workers: int,
 ) -> None:
     from joblib import Parallel, delayed
@@ -1110,7 +1030,8 @@ def _run_joblib(
     # unpickles it on its first task only and reuses that copy for the others.
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
     me = os.getpid()
-    tasks = (delayed(_run_local)(me, shipped, plan.common, c, keep, plan.settling) for c in chunks)
+    run = delayed(_run_shipped)
+    tasks = (run(shipped, plan.common, c, keep, plan.settling, me) for c in chunks)
     results = parallel(tasks)
     try:
         _collect(results, out, bar)
@@ -1133,7 +1054,7 @@ def _run_dask(
     chunks: list[_Chunk],
     keep: bool,
     out: list[_Rows],
-    bar: _Bar | None,
+    bar: _progress.Bar | None,
     client: Client,
 ) -> None:
     from dask.distributed import CancelledError, as_completed
@@ -1439,9 +1360,10 @@ def _with_missing(
     done = np.zeros(N, dtype=bool)
     for part in parts:
         done[part.run] = True
-    n, m = ctrl.robot.n, ctrl.robot.m
-    lost = [_no_result(int(i), MISSING, why, n, m) for i in np.flatnonzero(~done)]
-    return [*parts, _pack(lost, n, m, keep)] if lost else parts
+    values = np.full(ctrl.robot.n + ctrl.robot.m + len(_SCALARS), np.nan)
+    values[-1] = 0.0  # not converged
+    lost: list[_Row] = [(int(i), MISSING, why, values, 0, None) for i in np.flatnonzero(~done)]
+    return [*parts, _pack(lost, keep)] if lost else parts
 
 
 @contextmanager

@@ -270,42 +270,11 @@ class Trajectory:
         default=None, compare=False
     )
 
-    _ARRAYS = (
-        "t",
-        "q",
-        "v",
-        "qdd",
-        "tau",
-        "u",
-        "z1",
-        "z2",
-        "y_d",
-        "K",
-        "det_K",
-        "H_d",
-        "U",
-        "q_star",
-        "dissipation",
-        "xi",
-        "tau_command",
-        "disturbance",
-    )
-    _META = (
-        "status",
-        "message",
-        "coordinate_names",
-        "robot_name",
-        "setpoint_times",
-        "control_period",
-        "form",
-        "nfev",
-        "wall_time",
-        "controller",
-        "torque_saturation",
-        "velocity_limit",
-        "plant_name",
-        "engine",
-    )
+    _ARRAYS = ("t", "q", "v", "qdd", "tau", "u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U",
+               "q_star", "dissipation", "xi", "tau_command", "disturbance")  # fmt: skip
+    _META = ("status", "message", "coordinate_names", "robot_name", "setpoint_times",
+             "control_period", "form", "nfev", "wall_time", "controller", "torque_saturation",
+             "velocity_limit", "plant_name", "engine")  # fmt: skip
 
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
@@ -612,21 +581,14 @@ class Trajectory:
         arrays: dict[str, Any] = {
             n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None
         }
-        meta: dict[str, Any] = {
-            "status": np.array(self.status),
-            "message": np.array(self.message),
-            "coordinate_names": np.array(self.coordinate_names, dtype=str),
-            "robot_name": np.array(self.robot_name),
-            "setpoint_times": np.array(self.setpoint_times, dtype=float),
-            "control_period": np.array(
-                np.nan if self.control_period is None else self.control_period
-            ),
-            "form": np.array(self.form),
-            "nfev": np.array(self.nfev),
-            "wall_time": np.array(self.wall_time),
-            "plant_name": np.array(self.plant_name),
-            "engine": np.array(self.engine),
-        }
+        meta: dict[str, Any] = {name: np.array(getattr(self, name)) for name in _NPZ_TEXT}
+        meta.update(
+            coordinate_names=np.array(self.coordinate_names, dtype=str),
+            setpoint_times=np.array(self.setpoint_times, dtype=float),
+            control_period=np.array(np.nan if self.control_period is None else self.control_period),
+            nfev=np.array(self.nfev),
+            wall_time=np.array(self.wall_time),
+        )
         with atomic_write(path, "wb", argument="path") as f:
             np.savez_compressed(f, **arrays, **meta)
 
@@ -652,57 +614,21 @@ class Trajectory:
             kw: dict[str, Any] = {n: (f[n] if n in f else None) for n in cls._ARRAYS}
             _check_npz_shapes(kw, fail)
             cp = float(f["control_period"])
+            text = {name: str(f[name]) if name in f else _NPZ_TEXT[name] for name in _NPZ_TEXT}
             return cls(
                 **kw,
-                status=str(f["status"]),
-                message=str(f["message"]),
+                **text,
                 coordinate_names=tuple(str(c) for c in f["coordinate_names"]),
-                robot_name=str(f["robot_name"]),
                 setpoint_times=tuple(float(x) for x in f["setpoint_times"]),
                 control_period=None if math.isnan(cp) else cp,
-                form=str(f["form"]),
                 nfev=int(f["nfev"]),
                 wall_time=float(f["wall_time"]),
-                controller=None,
-                plant_name=str(f["plant_name"]) if "plant_name" in f else "",
-                engine=str(f["engine"]) if "engine" in f else "pinocchio",
             )
 
     def columns(self) -> dict[str, np.ndarray]:
-        """Flat named columns (the layout of :meth:`to_csv`)."""
-        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q.shape[1]))
-        act = names[len(names) - self.tau.shape[1] :]
-        cols: dict[str, np.ndarray] = {"t": self.t}
-        for key, arr, labels in (
-            ("q", self.q, names),
-            ("v", self.v, names),
-            ("qdd", self.qdd, names),
-            ("q_star", self.q_star, names),
-            ("tau", self.tau, act),
-            ("u", self.u, act),
-            ("z1", self.z1, act),
-            ("z2", self.z2, act),
-            ("y_d", self.y_d, act),
-            ("tau_command", self.tau_command, act),
-            ("disturbance", self.disturbance, act),
-        ):
-            if arr is None:
-                continue
-            for i, lab in enumerate(labels):
-                cols[f"{key}[{lab}]"] = arr[:, i]
-        if self.K is not None:
-            m = self.K.shape[1]
-            for i in range(m):
-                for j in range(m):
-                    cols[f"K[{i},{j}]"] = self.K[:, i, j]
-        for key in ("det_K", "H_d", "U", "dissipation"):
-            arr = getattr(self, key)
-            if arr is not None:
-                cols[key] = arr
-        if self.xi is not None:
-            for i in range(self.xi.shape[1]):
-                cols[f"xi[{i}]"] = self.xi[:, i]
-        return cols
+        """Flat named columns (the layout of :meth:`to_csv`): every recorded signal of
+        :attr:`TABLE_SIGNALS`, ``q[joint]``, ``tau[joint]``, ``K[i,j]``, ``xi[i]``, ``H_d``..."""
+        return {"t": self.t, **self._table_columns(self._table_signals("all"))[0]}
 
     def to_csv(self, path: str | os.PathLike[str]) -> None:
         """Write the samples as CSV, one row per sample, header ``t, q[joint], ...``.
@@ -722,25 +648,8 @@ class Trajectory:
     #: Signals of :meth:`to_pandas` and :meth:`to_xarray` when none are asked for.
     TABLE_DEFAULT = ("q", "v", "tau", "z1")
     #: Every signal :meth:`to_pandas` and :meth:`to_xarray` can hold, in column order.
-    TABLE_SIGNALS = (
-        "q",
-        "v",
-        "qdd",
-        "q_star",
-        "tau",
-        "u",
-        "z1",
-        "z2",
-        "y_d",
-        "tau_command",
-        "disturbance",
-        "K",
-        "det_K",
-        "H_d",
-        "U",
-        "dissipation",
-        "xi",
-    )
+    TABLE_SIGNALS = ("q", "v", "qdd", "q_star", "tau", "u", "z1", "z2", "y_d", "tau_command",
+                     "disturbance", "K", "det_K", "H_d", "U", "dissipation", "xi")  # fmt: skip
 
     def _table_signals(self, signals: Iterable[str] | str | None) -> list[str]:
         """The signals asked for, checked: ``None`` the defaults a run has, ``"all"`` every
@@ -953,22 +862,13 @@ def _positive(name: str, value: object) -> float:
 
 
 #: Members every file of :meth:`Trajectory.save_npz` holds.
-_NPZ_REQUIRED = (
-    "t",
-    "q",
-    "v",
-    "tau",
-    "q_star",
-    "status",
-    "message",
-    "coordinate_names",
-    "robot_name",
-    "setpoint_times",
-    "control_period",
-    "form",
-    "nfev",
-    "wall_time",
-)
+#: Text members of :meth:`Trajectory.save_npz`, and the value of each a file without it means
+#: (the later ones came with later versions).
+_NPZ_TEXT = {"status": None, "message": None, "robot_name": None, "form": None,
+             "plant_name": "", "engine": "pinocchio"}  # fmt: skip
+_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", "status", "message", "robot_name", "form",
+                 "coordinate_names", "setpoint_times", "control_period", "nfev",
+                 "wall_time")  # fmt: skip
 
 
 def _is_stream(path: str) -> bool:
