@@ -236,7 +236,7 @@ def test_the_engine_redoes_the_rows_the_field_flags_by_its_checked_field():
     assert np.all(np.isnan(got[3])) and loop.monitor.bad_status == "singular_gain"
     assert "K(q_u) is singular" in loop.monitor.bad_what
     for j in (0, 1, 2, 4):
-        assert np.array_equal(got[j], loop.rhs(float(ts[j]), X[j])), j
+        assert _relative(got[j], loop.rhs(float(ts[j]), X[j])) <= ACC_RTOL, j
 
 
 def test_a_field_without_many_is_evaluated_row_by_row():
@@ -248,5 +248,5 @@ def test_a_field_without_many_is_evaluated_row_by_row():
     X[:, 1] = [-0.3, 0.2, -0.1, 0.4]  # two rows the field refuses: the checked field
     got = rhs.many(np.zeros(4), X)
     for j in range(4):
-        assert np.array_equal(got[j], loop.rhs(0.0, X[j])), j
+        assert _relative(got[j], loop.rhs(0.0, X[j])) <= ACC_RTOL, j
     assert np.all(np.isfinite(got))

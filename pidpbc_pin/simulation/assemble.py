@@ -120,9 +120,8 @@ class _Signals:
             qdd[~ok] = np.nan
         else:
             qdd = np.full((self.N, self.loop.n), np.nan)
-            accel = self.loop.pinocchio_acceleration() or plant.acceleration
             for k in np.flatnonzero(ok):
-                qdd[k] = accel(float(self.t[k]), self.q[k], self.v[k], tau[k])
+                qdd[k] = plant.acceleration(float(self.t[k]), self.q[k], self.v[k], tau[k])
         self._values["qdd"] = qdd
         return qdd
 

@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import numpy as np
-import pinocchio as pin
 
 from ..errors import GainError, PidPbcError, SimulationError
 from .options import Options, fmt
@@ -44,8 +43,6 @@ if TYPE_CHECKING:
 
     #: ``control(q, v, xi) -> (tau, xi_dot)`` (or ``control_unchecked``)
     _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
-    #: ``accel(t, q, v, tau) -> qdd``
-    _Accel = Callable[[float, FloatArray, FloatArray, FloatArray], FloatArray]
     #: ``rhs(t, x) -> dx/dt`` and an event ``g(t, x)``
     _Rhs = Callable[[float, FloatArray], FloatArray]
     _Event = Callable[[float, FloatArray], float]
@@ -261,9 +258,7 @@ class ClosedLoop:
         continuous run without auxiliary states or dissipation record, on a plain plant that
         is the controllers' own model (that object, or one whose Pinocchio model compares
         equal, with the same coordinate order), every controller of the schedule offering
-        one. Then the checked :meth:`rhs` takes the acceleration from
-        :meth:`Plant.model_acceleration` (the fused field's arithmetic) instead of
-        ``pin.aba``."""
+        one."""
         p, opts = self.plant, self.opts
         if self.sampled or self.n_aux or opts.record_dissipation or not p.plain:
             return False
@@ -363,7 +358,7 @@ class ClosedLoop:
         if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
             return self.rhs
         monitor, loop, general = self.monitor, self, self.rhs
-        accel = self.pinocchio_acceleration() or self.plant.acceleration
+        accel = self.plant.acceleration
         has_state = self.k > 0
         # (controller, its control call, calls made): a cell of mixed slots
         law: list[Any] = [None, None, 0]
@@ -438,32 +433,6 @@ class ClosedLoop:
         rhs.many = many  # type: ignore[attr-defined]
         return rhs
 
-    def pinocchio_acceleration(self) -> _Accel | None:
-        """``plant.acceleration`` as a closure over ``pin.aba`` for the plain plant (no
-        damping, disturbance or limits; configuration = coordinates), the force set in
-        Pinocchio's joint order directly; ``None`` otherwise."""
-        p = self.plant
-        if not p.direct_aba or p.D is not None or p.has_disturbance or p.limits is not None:
-            return None
-        model, data, aba = p.robot.model, p.robot.data, pin.aba
-        force = np.zeros(self.n)
-        if p.permutation is None:
-            s = p.s
-
-            def acc_plain(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-                force[s:] = tau
-                return np.array(aba(model, data, q, v, force))
-
-            return acc_plain
-        inv, idx = p.permutation
-        act = idx[p.s :]  # where the actuated coordinates sit in Pinocchio's order
-
-        def acc_permuted(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-            force[act] = tau
-            return aba(model, data, q[inv], v[inv], force)[idx]
-
-        return acc_permuted
-
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
         self.monitor.nfev += 1
@@ -489,10 +458,7 @@ class ClosedLoop:
             if self.k:
                 out[self.i_xi : self.i_aux] = xidot
         out[:n] = v
-        if self.fused:
-            out[n : 2 * n] = self.plant.model_acceleration(q, v, tau)
-        else:
-            out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
+        out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
         if self.n_aux:
             out[self.i_aux : self.i_w] = cast("SupportsAuxiliary", c).auxiliary_rate(
                 q, v, xi, xidot

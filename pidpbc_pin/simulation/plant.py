@@ -24,8 +24,6 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 import pinocchio as pin
 
-from .. import law
-
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike
 
@@ -113,18 +111,3 @@ class Plant:
         return (
             self.direct_aba and self.D is None and not self.has_disturbance and self.limits is None
         )
-
-    def model_acceleration(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """qdd (n,) of the plain plant, solving :math:`M\\ddot q = G\\tau - C\\dot q - \\nabla V`
-        by LU of M (``pin.crba``, ``pin.computeCoriolisMatrix``,
-        ``pin.computeGeneralizedGravity``) rather than by ``pin.aba``: the acceleration of a
-        controller's fused vector field (``model_field``), :func:`pidpbc_pin.law.acceleration`,
-        so that the engine's checked evaluation beside it uses the same arithmetic. ``tau``
-        (m,) float64."""
-        r = self.robot
-        H = self.__dict__.get("_model_pack")
-        if H is None:
-            law.load()
-            H = self.__dict__["_model_pack"] = law.pack_model(self.s, r.velocity_index)
-        Mu, C, g, spring = r.pinocchio_terms(q, v)
-        return law.model_acceleration(Mu, C, g, spring, v, tau, H)

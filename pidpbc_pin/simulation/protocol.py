@@ -258,10 +258,8 @@ class SupportsModelField(Protocol):
     continuous run whose plant is the controller's model without damping, disturbance or
     torque limits (and no recorded dissipation or auxiliary states). Where ``ok`` is false
     or the field raises a :class:`~pidpbc_pin.PidPbcError`, the engine redoes the evaluation
-    with ``control`` and :meth:`Plant.model_acceleration
-    <pidpbc_pin.simulation.plant.Plant.model_acceleration>`, which name the cause; where
-    ``ok`` is true the two must agree to rounding (the PID-PBC and the LQR evaluate both
-    with the same steps of :mod:`pidpbc_pin.law`).
+    with ``control`` and the plant's forward dynamics (``pin.aba``), which name the cause;
+    where ``ok`` is true the two must agree to rounding.
 
     The field may also carry ``field.many(X) -> (dX/dt, ok)``: the same at the rows of X (B, 2n +
     state_size), ``ok`` (B,) booleans, the values of ``field`` row after row. The engine then
