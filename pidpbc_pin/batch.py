@@ -229,19 +229,9 @@ class BatchResult(Result):
     workers: int = 1
     chunk_size: int = 1
     elapsed: float = float("nan")
-    _COLUMNS = (
-        "converged",
-        "q0",
-        "v0",
-        "final_error",
-        "error_norm",
-        "settling_time",
-        "peak_torque",
-        "t_end",
-        "nfev",
-        "wall_time",
-        "cpu_time",
-    )
+    #: the array columns, in the order of :meth:`to_pandas` (after status and message)
+    _COLUMNS = ("converged", "q0", "v0", "final_error", "error_norm", "settling_time",
+                "peak_torque", "t_end", "nfev", "wall_time", "cpu_time")  # fmt: skip
     _FAILURES = 5  # failed runs whose messages the summary lists
     _ROWS = 10  # runs the summary's table shows
     _css = "pidpbc-batch"
@@ -371,14 +361,12 @@ class BatchResult(Result):
         act = self.actuated_names or tuple(f"tau{i}" for i in range(self.peak_torque.shape[1]))
         cols: dict[str, object] = {"status": list(self.status), "converged": self.converged.copy()}
         cols["message"] = list(self.message)
-        for key, labels in (("q0", names), ("v0", names), ("final_error", names),
-                            ("error_norm", None), ("settling_time", None), ("peak_torque", act),
-                            ("t_end", None), ("nfev", None), ("wall_time", None),
-                            ("cpu_time", None)):  # fmt: skip
+        for key in self._COLUMNS[1:]:
             arr = getattr(self, key)
-            if labels is None:
+            if arr.ndim == 1:
                 cols[key] = arr
-            else:  # a column per joint, named as the short names of the docstring
+            else:  # a column per joint: q0[joint], v0[...], error[...], peak_tau[...]
+                labels = act if key == "peak_torque" else names
                 short = {"final_error": "error", "peak_torque": "peak_tau"}.get(key, key)
                 cols.update({f"{short}[{lab}]": arr[:, j] for j, lab in enumerate(labels)})
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="run"))
@@ -841,11 +829,6 @@ def _plan(
         )
     given = {_PER_RUN[a] for a, val in per_run.items() if val is not None}
     extras = _extras(lists, N, given, accepted)
-    for extra in extras:
-        # the controller's own model as a run's plant is the nominal plant (plant=None): in
-        # a worker the two must stay one object, as in the caller's direct simulate()
-        if extra.get("plant") is robot:
-            extra["plant"] = None
     seeds = per_run.get("seeds")
     if _is_one_seed(seeds):
         for i, seed in enumerate(_spawn_seeds(cast(int, seeds), N)):
@@ -864,7 +847,8 @@ def _plan(
 def _own_plant_travels_with_the_controller(
     robot: object, common: Keywords, extras: list[Keywords]
 ) -> None:
-    """Drop ``plant=`` where it is the controller's own robot (simulate()'s default).
+    """Drop ``plant=`` where it is the controller's own robot (simulate()'s default, the
+    nominal plant).
 
     Sent to a worker on its own, that robot would arrive as a copy, not as the robot of the
     worker's copy of the controller, and simulate() takes the plant for the model only when
@@ -1124,15 +1108,11 @@ def _dask_client(backend: object) -> Client:
 
 def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | None, int]:
     """(kind, client or None, workers) for ``backend`` and ``n_jobs``."""
-    if (
-        isinstance(backend, str)
-        and backend == "dask"
-        or (
-            backend is not None
-            and not isinstance(backend, str)
-            and type(backend).__module__.startswith("distributed")
-        )
-    ):
+    if isinstance(backend, str):
+        dask = backend == "dask"
+    else:  # a Client of dask.distributed (the package is imported only when it is one)
+        dask = backend is not None and type(backend).__module__.startswith("distributed")
+    if dask:
         client = _dask_client(backend)
         workers = max(1, sum(client.nthreads().values()))
         return "dask", client, workers
