@@ -55,11 +55,11 @@ import time
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, SupportsFloat, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .. import _meshes
+from .. import _meshes, validation
 from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
 from .assemble import assemble
 from .closed_loop import (
@@ -282,9 +282,9 @@ class MujocoPlant:
             raise ConfigurationError(
                 f"integrator must be one of {', '.join(integrators)}, got {integrator!r}"
             )
-        timestep = _positive(timestep, "timestep [s]")
-        _positive(min_mass, "min_mass [kg]")
-        _positive(min_inertia, "min_inertia [kg m^2]")
+        timestep = validation.positive("timestep", timestep, unit="[s]")
+        validation.positive("min_mass", min_mass, unit="[kg]")
+        validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
         self.robot = robot
         prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia), joint_limits)
         for link, fname, why in prepared.dropped:
@@ -374,14 +374,9 @@ class MujocoPlant:
 
     def reset(self, q: ArrayLike, v: ArrayLike | None = None) -> None:
         """Set the state to (q, v) (v = 0 by default), time 0, no applied force."""
-        n = self.robot.n
-        q = _vector(q, n, "q", self.robot.coordinate_names)
-        v = np.zeros(n) if v is None else _vector(v, n, "v", self.robot.coordinate_names)
-        mj, d = self.mj, self.data
-        mj.mj_resetData(self.model, d)
-        d.qpos[self.qpos_index] = q
-        d.qvel[self.dof_index] = v
-        mj.mj_forward(self.model, d)
+        q, v = self._state(q, v)
+        self.mj.mj_resetData(self.model, self.data)
+        self._at(q, v)
 
     def set_torque(self, tau: ArrayLike) -> None:
         """Apply the actuated forces tau (m,) [N] or [N m] as generalised forces."""
@@ -394,7 +389,7 @@ class MujocoPlant:
 
         dt must be a whole number of physics steps (``timestep``).
         """
-        tau = _vector(tau, self.robot.m, "tau", self.robot.actuated_joints)
+        tau = self._torque(tau)
         k = 1 if dt is None else self.steps_for(dt)
         self.set_torque(tau)
         self.mj.mj_step(self.model, self.data, k)
@@ -402,7 +397,7 @@ class MujocoPlant:
     def steps_for(self, dt: float) -> int:
         """Number of physics steps in dt [s]; ConfigurationError unless a whole number."""
         h = self.timestep
-        dt = _positive(dt, "dt [s]")
+        dt = validation.positive("dt", dt, unit="[s]")
         k = round(dt / h)
         if k < 1 or abs(k * h - dt) > 1e-9 * dt:
             raise ConfigurationError(
@@ -411,15 +406,22 @@ class MujocoPlant:
         return int(k)
 
     # ------------------------------------------------------------------ dynamics terms
+    def _state(self, q: ArrayLike, v: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
+        """(q, v) checked, v = 0 by default."""
+        names = self.robot.coordinate_names
+        q = _vector("q", q, names)
+        return q, np.zeros(q.size) if v is None else _vector("v", v, names)
+
+    def _torque(self, tau: ArrayLike) -> FloatArray:
+        return _vector("tau", tau, self.robot.actuated_joints)
+
     def _at(self, q: ArrayLike, v: ArrayLike | None, tau: ArrayLike | None = None) -> None:
-        n = self.robot.n
-        d = self.data
-        d.qpos[self.qpos_index] = _vector(q, n, "q", self.robot.coordinate_names)
-        d.qvel[self.dof_index] = (
-            np.zeros(n) if v is None else _vector(v, n, "v", self.robot.coordinate_names)
-        )
-        self.set_torque(np.zeros(self.robot.m) if tau is None else tau)
-        self.mj.mj_forward(self.model, d)
+        """The data at (q, v) under tau (default 0), checked, forward dynamics computed."""
+        q, v = self._state(q, v)
+        self.data.qpos[self.qpos_index] = q
+        self.data.qvel[self.dof_index] = v
+        self.set_torque(np.zeros(self.robot.m) if tau is None else self._torque(tau))
+        self.mj.mj_forward(self.model, self.data)
 
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """MuJoCo's M(q) (n, n) in the paper's order (``mj_fullM``); changes ``data``."""
@@ -438,31 +440,15 @@ class MujocoPlant:
 
     def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """:math:`\\ddot q` (n,) with actuated forces tau (m,), MuJoCo's ``qacc``."""
-        self._at(q, v, _vector(tau, self.robot.m, "tau", self.robot.actuated_joints))
+        self._at(q, v, tau)
         return self.data.qacc[self.dof_index].copy()
 
 
-def _positive(x: object, what: str) -> float:
-    try:
-        val = float(cast("SupportsFloat", x))  # anything else raises TypeError
-    except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"{what} must be a number, got {x!r}") from exc
-    if not (math.isfinite(val) and val > 0):
-        raise ConfigurationError(f"{what} must be finite and > 0, got {x!r}")
-    return val
-
-
-def _vector(x: ArrayLike, size: int, what: str, names: Sequence[str] = ()) -> FloatArray:
-    arr = np.asarray(x, dtype=float)
-    if arr.ndim == 0 and size == 1:
-        arr = arr.reshape(1)
-    if arr.shape != (size,):
-        raise ConfigurationError(
-            f"{what} has shape {arr.shape}; expected ({size},) (coordinates {tuple(names)})"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigurationError(f"{what} has non-finite entries (NaN or inf): {arr}")
-    return arr
+def _vector(name: str, x: ArrayLike, names: Sequence[str]) -> FloatArray:
+    """:func:`pidpbc_pin.validation.vector` of one entry per name (a number for a single
+    one)."""
+    one = np.ndim(x) == 0 and len(names) == 1
+    return validation.vector(name, np.reshape(x, 1) if one else x, len(names), names=names)
 
 
 # ---------------------------------------------------------------------------- the loop
@@ -759,7 +745,7 @@ def simulate_mujoco(
         raise ConfigurationError(
             "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
         )
-    T = _positive(control_period, "control_period [s]")
+    T = validation.positive("control_period", control_period, unit="[s]")
     return simulate(
         ctrl,
         q0,
