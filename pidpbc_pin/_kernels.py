@@ -51,28 +51,16 @@ def pinocchio_field(
     book, key, value = ({}, "", None) if note is None else note
     inv = robot.tangent_index
     perm = None if inv is None else np.concatenate([inv, n + inv])
-    if perm is None:  # Pinocchio's order is the paper's
-        n2 = 2 * n
+    n2 = 2 * n
 
-        def field_plain(x: np.ndarray) -> tuple[np.ndarray, bool]:
-            q = x[:n]
-            Mu = crba(model, data, q)
-            C = coriolis(model, data, q, x[n:n2])
-            book[key] = value
-            return kernel(Mu, C, gravity(model, data, q), x, pack)
+    def field(x: np.ndarray) -> tuple[np.ndarray, bool]:
+        xp = x if perm is None else x[perm]  # (q, qdot) in Pinocchio's order
+        q = xp[:n]
+        Mu = crba(model, data, q)
+        C = coriolis(model, data, q, xp[n:n2])
+        book[key] = value
+        return kernel(Mu, C, gravity(model, data, q), x, pack)
 
-        field: Field = field_plain
-    else:
-
-        def field_permuted(x: np.ndarray) -> tuple[np.ndarray, bool]:
-            xp = x[perm]  # (q, qdot) in Pinocchio's order
-            qp = xp[:n]
-            Mu = crba(model, data, qp)
-            C = coriolis(model, data, qp, xp[n:])
-            book[key] = value
-            return kernel(Mu, C, gravity(model, data, qp), x, pack)
-
-        field = field_permuted
     if many is not None:
         field.many = _field_many(robot, many, pack, perm, (book, key, value))  # type: ignore[attr-defined]
     return field

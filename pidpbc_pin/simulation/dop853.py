@@ -76,20 +76,12 @@ import warnings
 from collections.abc import Callable
 from typing import Any, cast
 
-import numba
 import numpy as np
 
 from ..errors import PidPbcWarning
+from ..law import compile_function
 
 __all__ = ["Dop853", "Dop853Interpolant"]
-
-
-def _njit(fn: Callable[..., Any]) -> Any:
-    """``numba.njit(cache=True)``, without the cache where Numba has nowhere to write it."""
-    try:
-        return numba.njit(cache=True)(fn)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        return numba.njit(fn)
 
 
 # ------------------------------------------------------------------ the tableau
@@ -205,7 +197,7 @@ _EXTRA = [(s, float(C[s])) for s in range(13, 16)]
 
 
 # ------------------------------------------------------------------ compiled arithmetic
-@_njit
+@compile_function
 def _stage(K, s, f, y, h):  # pragma: no cover - compiled
     """K[s-1] <- f; returns y + h sum_{j<s} a_sj K[j] (a new array)."""
     n = y.shape[0]
@@ -222,7 +214,7 @@ def _stage(K, s, f, y, h):  # pragma: no cover - compiled
     return out
 
 
-@_njit
+@compile_function
 def _finish(K, f, y, h, rtol, atol):  # pragma: no cover - compiled
     """K[11] <- f; (y_new, err): the step's end and DOP853's error norm (module docstring)."""
     n = y.shape[0]
@@ -252,7 +244,7 @@ def _finish(K, f, y, h, rtol, atol):  # pragma: no cover - compiled
     return y_new, abs(h) * s5 / math.sqrt(n * deno)
 
 
-@_njit
+@compile_function
 def _coefficients(F, K, h, y_old, y):  # pragma: no cover - compiled
     """The interpolant's F_0..F_6 (rows of F) from the stages K (16 rows) and the ends."""
     for i in range(y.shape[0]):
@@ -269,7 +261,7 @@ def _coefficients(F, K, h, y_old, y):  # pragma: no cover - compiled
             F[3 + r, i] = h * acc
 
 
-@_njit
+@compile_function
 def _value(F, y_old, x, i):  # pragma: no cover - compiled
     """Component i of the interpolant at theta = x (the nested form of the docstring)."""
     x1 = 1.0 - x
@@ -279,7 +271,7 @@ def _value(F, y_old, x, i):  # pragma: no cover - compiled
     return y_old[i] + x * acc
 
 
-@_njit
+@compile_function
 def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
     """The interpolant at the times ts, as an (n, len(ts)) array."""
     n = y_old.shape[0]
@@ -291,7 +283,7 @@ def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
     return out
 
 
-@_njit
+@compile_function
 def _keep(P, S, m, K, f_new, y_old, y, h, t_old, k, j, rows):  # pragma: no cover - compiled
     """Block m of the steps held: P[m] = (K[:rows], f_new, ..., y_old, y), S[m] = (h, t_old,
     k, j); ``rows`` = 12 (the extra stages made later) or 16 (made already, in K)."""
@@ -309,7 +301,7 @@ def _keep(P, S, m, K, f_new, y_old, y, h, t_old, k, j, rows):  # pragma: no cove
     S[m, 3] = j
 
 
-@_njit
+@compile_function
 def _stage_rows(P, S, s):  # pragma: no cover - compiled
     """Stage s's state of every block held: y_old + h sum_{j<s} a_sj K[j], as (m, n)."""
     m, n = P.shape[0], P.shape[2]
@@ -326,7 +318,7 @@ def _stage_rows(P, S, s):  # pragma: no cover - compiled
     return out
 
 
-@_njit
+@compile_function
 def _fill_steps(P, S, t_out, out):  # pragma: no cover - compiled
     """out[k:k_end] <- the interpolant of block b at t_out[k:k_end], for every block."""
     n = P.shape[2]

@@ -146,7 +146,7 @@ def rk4_step(n: int, perm: IntArray, accel: Callable[..., object]) -> _Step:
         accel(t + hh, X3, Q3, V3, A3)
         stage(X0, X3, A3, h, n, X4)
         accel(t + h, X4, Q4, V4, A4)
-        return finish(X0, X2, X3, X4, A1, A2, A3, A4, h / 6.0, n, perm)  # type: ignore[no-any-return]
+        return finish(X0, X2, X3, X4, A1, A2, A3, A4, h / 6.0, n, perm)
 
     return step
 

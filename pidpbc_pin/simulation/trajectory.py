@@ -614,7 +614,7 @@ class Trajectory:
             kw: dict[str, Any] = {n: (f[n] if n in f else None) for n in cls._ARRAYS}
             _check_npz_shapes(kw, fail)
             cp = float(f["control_period"])
-            text = {name: str(f[name]) if name in f else _NPZ_TEXT[name] for name in _NPZ_TEXT}
+            text: dict[str, Any] = {n: str(f[n]) if n in f else _NPZ_TEXT[n] for n in _NPZ_TEXT}
             return cls(
                 **kw,
                 **text,
