@@ -375,39 +375,30 @@ class BatchResult(Result):
     def _stats(self) -> list[tuple[str, str]]:
         ok = self.success  # the statistics say how far the runs that ran to the end got
         counts = ", ".join(f"{k} {v}" for k, v in self.counts().items())
+        tasks = f"{self.workers} worker(s), {self.chunk_size} run(s) per task"
         rows = [
             ("converged", f"{self.n_converged} of {len(self)}"),
             ("runs", f"{len(self)}: {counts}"),
-            (
-                "backend",
-                f"{self.backend}, {self.workers} worker(s), {self.chunk_size} run(s) per task",
-            ),
+            ("backend", f"{self.backend}, {tasks}"),
             ("elapsed", f"{self.elapsed:.3g} s ({self.runs_per_second:.3g} runs/s)"),
         ]
         done = np.array([s != MISSING for s in self.status], dtype=bool)
         if np.any(done):
-            wall = np.median(self.wall_time[done]) * 1e3
-            cpu = np.median(self.cpu_time[done]) * 1e3
+            wall, cpu = (np.median(c[done]) * 1e3 for c in (self.wall_time, self.cpu_time))
             rows.append(("cost per run (median)", f"wall {wall:.3g} ms, CPU {cpu:.3g} ms"))
         if np.any(ok):
             e, ts = self.error_norm[ok], self.settling_time[ok]
-            rows.append(
-                (
-                    "|final error| (reached t_final)",
-                    f"median {np.median(e):.3g}, max {np.max(e):.3g}",
-                )
-            )
             fin = ts[np.isfinite(ts)]
             settled = f"median {np.median(fin):.4g} s" if fin.size else "none settled"
-            rows.append(
-                ("settling time (reached t_final)", f"{settled}; {fin.size} of {ts.size} settle")
-            )
-            rows.append(
+            peak = np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4)
+            rows += [
                 (
-                    "peak |tau| (reached t_final)",
-                    np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4),
-                )
-            )
+                    "|final error| (reached t_final)",
+                    f"median {np.median(e):.3g}, max {e.max():.3g}",
+                ),
+                ("settling time (reached t_final)", f"{settled}; {fin.size} of {ts.size} settle"),
+                ("peak |tau| (reached t_final)", peak),
+            ]
         return rows
 
     def _failures(self, failures: int) -> list[str]:

@@ -60,7 +60,7 @@ if TYPE_CHECKING:
         tau: FloatArray | None
 
 
-__all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "finite"]
+__all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "budget_spent", "finite", "law_failure"]
 
 
 def finite(a: np.ndarray) -> bool:
@@ -134,6 +134,23 @@ class Stop:
     detail: str
     t_ok: float | None = None
     x_ok: np.ndarray | None = None
+
+
+def law_failure(exc: Exception) -> tuple[str, str]:
+    """(what failed, status) of a controller that raised: ``"singular_gain"`` for a
+    :class:`~pidpbc_pin.errors.GainError`, else ``"nan"``."""
+    if isinstance(exc, GainError):
+        return f"the control law ({exc})", "singular_gain"
+    return f"the controller's torque ({exc})", "nan"
+
+
+def budget_spent(max_steps: object, t: float, x: np.ndarray) -> Stop:
+    """The stop of a run whose step budget ``max_steps`` is exhausted at (t, x)."""
+    detail = (
+        f"the step budget max_steps = {max_steps} is exhausted (the closed loop needs ever "
+        "smaller steps: very fast or nearly singular motion)"
+    )
+    return Stop("integration_failed", t, np.array(x, dtype=float), detail)
 
 
 class Records:
@@ -331,11 +348,8 @@ class ClosedLoop:
                 self._law_of = c
                 self._law = getattr(c, "control_unchecked", None) or c.control
             tau, xidot = cast("_Law", self._law)(q, v, xi)
-        except GainError as exc:
-            self.monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
-            return None, None
         except (PidPbcError, np.linalg.LinAlgError) as exc:
-            self.monitor.flag(t, x, f"the controller's torque ({exc})")
+            self.monitor.flag(t, x, *law_failure(exc))
             return None, None
         if type(tau) is not np.ndarray:
             tau = np.asarray(tau, dtype=float)

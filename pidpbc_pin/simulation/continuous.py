@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, TypedDict, cast
 import numpy as np
 
 from .._lazy import LazyModule
-from .closed_loop import ClosedLoop, Monitor, Stop
+from .closed_loop import ClosedLoop, Monitor, Stop, budget_spent
 
 #: the package's DOP853, imported (with Numba) when a run first needs it
 _dop853 = LazyModule("pidpbc_pin.simulation.dop853")
@@ -185,12 +185,11 @@ def integrate(
         return Stop(monitor.bad_status, t0, x_bad, monitor.bad_what), t0, x0, None, 0
     solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
     # Dop853 holds the steps with samples and writes their rows in one pass, by the end
-    flush = getattr(solver, "flush_samples", None)
+    flush = getattr(solver, "flush_samples", lambda: None)
     try:
         return _advance(solver, t0, x0, t_out, out, events, opts, progress, monitor)
     finally:
-        if flush is not None:
-            flush()
+        flush()
 
 
 def _advance(
@@ -227,12 +226,8 @@ def _advance(
                 return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
             t_pace, pace = solver.t, PACE_STEPS
         if budget[0] <= 0:
-            y = solver.y.copy()
-            detail = (
-                f"the step budget max_steps = {opts['max_steps']} is exhausted (the closed loop "
-                "needs ever smaller steps: very fast or nearly singular motion)"
-            )
-            return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
+            stop = budget_spent(opts["max_steps"], solver.t, solver.y)
+            return stop, solver.t, stop.x, None, k_out
         budget[0] -= 1
         msg = solver.step()
         if solver.status == "failed":

@@ -19,8 +19,8 @@ import numpy as np
 import pinocchio as pin
 
 from .._lazy import LazyModule
-from ..errors import GainError, PidPbcError
-from .closed_loop import ClosedLoop, NonFinite, Stop, finite
+from ..errors import PidPbcError
+from .closed_loop import ClosedLoop, NonFinite, Stop, budget_spent, finite, law_failure
 from .options import MAX_FIXED_STEP, fmt
 
 #: the RK4 arithmetic, compiled: imports Numba, so it loads with the first fast step
@@ -103,10 +103,8 @@ class _Ticker:
         q, v = self.measure(x)
         try:
             tau, xi = self.update(loop.ctrl, q, v)
-        except GainError as exc:
-            raise NonFinite(t, x.copy(), f"the control law ({exc})", "singular_gain") from exc
         except (PidPbcError, np.linalg.LinAlgError) as exc:
-            raise NonFinite(t, x.copy(), f"the controller's torque ({exc})") from exc
+            raise NonFinite(t, x.copy(), *law_failure(exc)) from exc
         if not finite(tau):
             raise NonFinite(t, x.copy(), f"the controller's torque ({fmt(tau)})")
         if loop.watch:  # the law is evaluated, hence can be singular, at the ticks only
@@ -262,11 +260,7 @@ class _FixedStep:
         k_out = 0
         for j in range(n_steps):
             if self.budget <= 0:
-                detail = (
-                    f"the step budget max_steps = {self.loop.opts.max_steps} is exhausted (the "
-                    "closed loop needs ever smaller steps: very fast or nearly singular motion)"
-                )
-                return Stop("integration_failed", t0 + j * h, x.copy(), detail), x
+                return budget_spent(self.loop.opts.max_steps, t0 + j * h, x), x
             self.budget -= 1
             ta = t0 + j * h
             tb = t1 if j == n_steps - 1 else t0 + (j + 1) * h

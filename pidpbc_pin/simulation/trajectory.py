@@ -309,10 +309,7 @@ class Trajectory:
     def __getstate__(self) -> dict[str, Any]:
         if self.diagnostics_pending:
             self._evaluate_diagnostics()
-        return dict(self.__dict__)
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
+        return dict(self.__dict__)  # restored by pickle's default, __dict__.update
 
     def _meta(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self._META}
@@ -695,10 +692,14 @@ class Trajectory:
         units.update(dict.fromkeys(("H_d", "U", "dissipation"), ["J"]))
         return units
 
+    def _labels(self) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The names of q's columns (``q0, q1...`` when unknown) and of tau's (the last m)."""
+        names = tuple(self.coordinate_names or (f"q{i}" for i in range(self.q.shape[1])))
+        return names, names[len(names) - self.tau.shape[1] :]
+
     def _table_columns(self, signals: list[str]) -> tuple[dict[str, np.ndarray], dict[str, str]]:
         """The columns of ``signals`` named as in :meth:`columns`, and their units."""
-        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q.shape[1]))
-        act = names[len(names) - self.tau.shape[1] :]
+        names, act = self._labels()
         units = self._signal_units()
         cols: dict[str, np.ndarray] = {}
         col_units: dict[str, str] = {}
@@ -760,13 +761,13 @@ class Trajectory:
         cols, units = self._table_columns(keys)
         index = pd.Index(np.array(self.t, dtype=float), name="t [s]")
         df = pd.DataFrame({k: np.array(v, dtype=float) for k, v in cols.items()}, index=index)
-        names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q.shape[1]))
+        names, act = self._labels()
         df.attrs.update(
             units=units,
             robot_name=self.robot_name,
             status=self.status,
-            coordinate_names=tuple(names),
-            actuated=tuple(names[len(names) - self.tau.shape[1] :]),
+            coordinate_names=names,
+            actuated=act,
         )
         return df
 
@@ -793,9 +794,7 @@ class Trajectory:
             import xarray as xr
         except ImportError as exc:
             raise ExtraUnavailable("xarray", "xarray", "Trajectory.to_xarray()", exc) from exc
-        names = tuple(self.coordinate_names or (f"q{i}" for i in range(self.q.shape[1])))
-        m = self.tau.shape[1]
-        act = names[len(names) - m :]
+        names, act = self._labels()
         units = self._signal_units()
 
         def joined(values: Sequence[str]) -> str:
