@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
@@ -34,41 +35,36 @@ class _Signals:
         self.loop, self.N = loop, rec["t"].shape[0]
         self.t, self.q, self.v, self.xi = rec["t"], rec["q"], rec["v"], rec["xi"]
         self.seg, self.aux, self.held, self.w = rec["seg"], rec["aux"], rec["tau"], rec["w"]
-        self._cmd: np.ndarray | None = None
-        self._batches: list[tuple[Rows, SignalBatchLike]] | None = None
         self._values: dict[str, FloatArray | None] = {}
-        self._dist: tuple[np.ndarray | None] | None = None
 
+    @functools.cached_property
     def batches(self) -> list[tuple[Rows, SignalBatchLike]]:
         """(rows, signal batch) of each segment; empty unless every controller has one.
 
         A segment's samples are consecutive, so its rows are a slice: the batch reads views
         of the recorded states, and its results are written back without a gather."""
-        if self._batches is None:
-            self._batches = []
-            controllers = self.loop.opts.controllers
-            if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
-                for i, c in enumerate(controllers):
-                    rows = _rows(self.seg, i)
-                    if rows is not None:
-                        aux = None if self.aux is None else self.aux[rows]
-                        batch = cast("SupportsSignalBatch", c).signal_batch(
-                            self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
-                        )
-                        self._batches.append((rows, batch))
-        return self._batches
+        batches: list[tuple[Rows, SignalBatchLike]] = []
+        controllers = self.loop.opts.controllers
+        if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
+            for i, c in enumerate(controllers):
+                rows = _rows(self.seg, i)
+                if rows is not None:
+                    aux = None if self.aux is None else self.aux[rows]
+                    batch = cast("SupportsSignalBatch", c).signal_batch(
+                        self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
+                    )
+                    batches.append((rows, batch))
+        return batches
 
+    @functools.cached_property
     def commanded(self) -> np.ndarray:
         """The controller's torque at every sample (held values with sampled data)."""
-        if self._cmd is None:
-            if self.held is not None:
-                self._cmd = self.held
-            elif self.batches():
-                pieces = [(rows, batch.torque()) for rows, batch in self.batches()]
-                self._cmd = _join(self.N, pieces, (self.loop.m,))
-            else:
-                self._cmd = self._commanded_per_sample()
-        return self._cmd
+        if self.held is not None:
+            return self.held
+        if self.batches:
+            pieces = [(rows, batch.torque()) for rows, batch in self.batches]
+            return _join(self.N, pieces, (self.loop.m,))
+        return self._commanded_per_sample()
 
     def _commanded_per_sample(self) -> np.ndarray:
         tau = np.empty((self.N, self.loop.m))
@@ -84,19 +80,18 @@ class _Signals:
             tau[k] = tk
         return tau
 
+    @functools.cached_property
     def disturbance(self) -> np.ndarray | None:
-        if self._dist is None:
-            plant = self.loop.plant
-            d = None
-            if plant.has_disturbance:
-                d = np.array([plant.disturbance(float(tk)) for tk in self.t]).reshape(self.N, -1)
-            self._dist = (d,)
-        return self._dist[0]
+        """The disturbance torque at every sample, or None."""
+        plant = self.loop.plant
+        if not plant.has_disturbance:
+            return None
+        return np.array([plant.disturbance(float(tk)) for tk in self.t]).reshape(self.N, -1)
 
     def applied(self) -> np.ndarray:
         """The torque applied to the plant (the commanded one, clipped to the limits)."""
         if "tau" not in self._values:
-            self._values["tau"] = self.loop.plant.saturate(self.commanded())
+            self._values["tau"] = self.loop.plant.saturate(self.commanded)
         return cast("FloatArray", self._values["tau"])  # set above, never None
 
     def acceleration(self) -> np.ndarray:
@@ -107,9 +102,9 @@ class _Signals:
         tau = self.applied()
         plant = self.loop.plant
         ok = np.isfinite(tau).all(axis=1)
-        batches = self.batches()
+        batches = self.batches
         if batches and plant.robot is self.loop.opts.ctrl.robot:
-            d = self.disturbance()
+            d = self.disturbance
             force = tau if d is None else tau + d
             extra = None if plant.D is None else -plant.D * self.v
             pieces = [
@@ -145,7 +140,7 @@ class _Signals:
         that come at no extra cost alongside them (:data:`_TOGETHER`: y_d with K and det_K,
         H_d with U and z1), which the trajectory keeps too."""
         names = [name for name in names if name in DIAGNOSTICS]
-        batches = self.batches()
+        batches = self.batches
         if batches:
             wanted = list(dict.fromkeys(x for name in names for x in _TOGETHER.get(name, (name,))))
             tau = self.applied() if "u" in wanted else None
@@ -235,7 +230,7 @@ def _limit_reports(loop: ClosedLoop, sig: _Signals) -> dict[str, Any]:
             ticks = np.array(loop.ticks).reshape(len(loop.ticks), loop.m)
             out["torque_saturation"] = limit_report(ticks, plant.limits, "ticks")
         else:
-            out["torque_saturation"] = limit_report(sig.commanded(), plant.limits, "samples")
+            out["torque_saturation"] = limit_report(sig.commanded, plant.limits, "samples")
     vel = np.asarray(getattr(plant.robot, "velocity_limits", np.full(loop.n, np.inf)))
     if np.any(np.isfinite(vel)):
         out["velocity_limit"] = limit_report(sig.v, vel, "samples")
@@ -270,8 +265,8 @@ def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajec
         wall_time=wall,
         controller=ctrl,
         xi=sig.xi,
-        tau_command=sig.commanded() if limited else None,
-        disturbance=sig.disturbance(),
+        tau_command=sig.commanded if limited else None,
+        disturbance=sig.disturbance,
         plant_name=str(getattr(loop.plant.robot, "name", "")),
         engine="pinocchio",
         _deferred=sig.evaluate,

@@ -450,11 +450,6 @@ class Dop853:
             h1 = (0.01 / max(d1, d2)) ** (-EXPONENT)
         return min(100 * h0, h1, span, self.max_step)
 
-    @property
-    def step_size(self) -> float | None:
-        """The size of the last step [s] (None before the first)."""
-        return None if self.t == self.t_old else abs(self.t - self.t_old)
-
     def step(self) -> str | None:
         """One accepted step (retrying rejected sizes); None, or why the run failed."""
         if self.status != "running":

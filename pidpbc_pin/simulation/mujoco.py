@@ -115,15 +115,10 @@ class _Prepared:
     dropped: tuple[tuple[str, str, str], ...]  # (link, mesh file name, why)
 
 
-def _inertia_tensor(el: ET.Element) -> FloatArray:
-    g = {k: float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-    return np.array(
-        [
-            [g["ixx"], g["ixy"], g["ixz"]],
-            [g["ixy"], g["iyy"], g["iyz"]],
-            [g["ixz"], g["iyz"], g["izz"]],
-        ]
-    )
+def _child(parent: ET.Element, tag: str, **defaults: str) -> ET.Element:
+    """The first ``tag`` child of ``parent``, made (with the attributes ``defaults``) if none."""
+    found = parent.find(tag)
+    return ET.SubElement(parent, tag, defaults) if found is None else found
 
 
 def _floor_inertial(
@@ -134,19 +129,19 @@ def _floor_inertial(
     The tensor gets :math:`(\\delta - \\lambda_{min})\\mathbb 1` added (same principal axes,
     triangle inequality kept). Returns (added mass [kg], added moment [kg m^2]) or None.
     """
-    inertial = link.find("inertial")
-    if inertial is None:
-        inertial = ET.SubElement(link, "inertial")
-    mass_el = inertial.find("mass")
-    if mass_el is None:
-        mass_el = ET.SubElement(inertial, "mass", value="0")
-    inertia_el = inertial.find("inertia")
-    if inertia_el is None:
-        inertia_el = ET.SubElement(inertial, "inertia")
-        for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-            inertia_el.set(k, "0")
+    inertial = _child(link, "inertial")
+    mass_el = _child(inertial, "mass", value="0")
+    inertia_el = _child(
+        inertial, "inertia", **dict.fromkeys(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), "0")
+    )
     mass = float(mass_el.get("value", "0"))
-    lam = float(np.linalg.eigvalsh(_inertia_tensor(inertia_el))[0])
+    i = {k: float(inertia_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    tensor = [
+        [i["ixx"], i["ixy"], i["ixz"]],
+        [i["ixy"], i["iyy"], i["iyz"]],
+        [i["ixz"], i["iyz"], i["izz"]],
+    ]
+    lam = float(np.linalg.eigvalsh(np.array(tensor))[0])
     dm = max(min_mass - mass, 0.0)
     di = max(min_inertia - lam, 0.0)
     if dm == 0.0 and di == 0.0:
