@@ -516,7 +516,7 @@ class Trajectory:
         the other signals linear interpolation, within each constant-set-point segment
         (right-continuous at a set-point change). ``q_star`` is the set point in force.
         """
-        from scipy.interpolate import CubicHermiteSpline
+        from scipy.interpolate import CubicHermiteSpline, make_interp_spline
 
         tq = np.atleast_1d(np.asarray(t, dtype=float))
         if tq.ndim != 1 or not np.all(np.isfinite(tq)):
@@ -540,12 +540,10 @@ class Trajectory:
                 continue
             ts = seg.t
             x = tq[mask]
-            for name in self._ARRAYS:
-                if name == "t" or getattr(seg, name) is None:
+            for name in self._ARRAYS[1:]:  # after t
+                arr, dst = getattr(seg, name), out[name]
+                if arr is None or dst is None:
                     continue
-                arr = getattr(seg, name)
-                dst = out[name]
-                assert dst is not None
                 if len(ts) == 1:
                     dst[mask] = arr[0]
                 elif name == "q_star":
@@ -553,10 +551,8 @@ class Trajectory:
                 elif name in ("q", "v"):
                     deriv = seg.v if name == "q" else seg.qdd
                     dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(x)
-                else:
-                    flat = arr.reshape(len(ts), -1)
-                    cols = [np.interp(x, ts, flat[:, i]) for i in range(flat.shape[1])]
-                    dst[mask] = np.stack(cols, axis=-1).reshape((x.size,) + arr.shape[1:])
+                else:  # piecewise linear
+                    dst[mask] = make_interp_spline(ts, arr, k=1, axis=0)(x)
         return Trajectory(**out, **self._meta())  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ files
