@@ -154,46 +154,25 @@ def budget_spent(max_steps: object, t: float, x: np.ndarray) -> Stop:
 
 
 class Records:
-    """Samples kept during the run, in arrays filled row by row (grown by doubling).
+    """Samples kept during the run, in blocks of rows joined when the run ends.
 
     Row j holds the time ``t[j]`` [s], the state ``x[j]`` in the layout of
     :class:`ClosedLoop` (dim entries: q, v, xi of the continuous loop, aux, w), the segment
     ``seg[j]`` and, with sampled data, the held controller state ``xi[j]`` (k) and torque
-    ``tau[j]`` (m). The arrays are made at the first sample, with the loop's layout then (an
-    engine may change it after building the loop); :meth:`reserve` gives the integrator rows
-    to write samples into directly, :meth:`commit` keeps those it wrote.
+    ``tau[j]`` (m). The layout is the loop's at the first sample (:meth:`start`; an engine
+    may change it after building the loop); :meth:`reserve` gives the integrator rows to
+    write samples into directly, :meth:`commit` keeps those it wrote.
     """
 
     def __init__(self) -> None:
-        self.size = 0
-        self.sampled = False
-        self._t = np.empty(0)
-        self._seg = np.empty(0, dtype=np.intp)
-        self._x = np.empty((0, 0))
-        self._xi = np.empty((0, 0))
-        self._tau = np.empty((0, 0))
+        self.start(0, 0, 0, False)
 
-    def start(self, dim: int, k: int, m: int, sampled: bool, capacity: int) -> None:
-        """Empty arrays for ``capacity`` rows of a ``dim``-state (xi and tau when sampled)."""
-        cap = max(int(capacity), 4)
-        self.size, self.sampled = 0, sampled
-        self._t = np.empty(cap)
-        self._seg = np.empty(cap, dtype=np.intp)
-        self._x = np.empty((cap, dim))
-        self._xi = np.empty((cap, k if sampled else 0))
-        self._tau = np.empty((cap, m if sampled else 0))
-
-    def _grow(self, rows: int) -> None:
-        need = self.size + rows
-        cap = self._t.shape[0]
-        if need <= cap:
-            return
-        cap = max(need, 2 * cap)
-        for name in ("_t", "_seg", "_x", "_xi", "_tau"):
-            old = getattr(self, name)
-            new = np.empty((cap,) + old.shape[1:], dtype=old.dtype)
-            new[: self.size] = old[: self.size]
-            setattr(self, name, new)
+    def start(self, dim: int, k: int, m: int, sampled: bool, capacity: int = 0) -> None:
+        """No rows yet, of a ``dim``-state (xi and tau when sampled); ``capacity`` is a hint."""
+        self.size, self.dim, self.k, self.m, self.sampled = 0, dim, k, m, sampled
+        self._blocks: list[tuple[np.ndarray, np.ndarray, int]] = []  # (t, x rows, segment)
+        self._held: list[np.ndarray] = []  # (xi, tau) of each row, sampled data
+        self._open = np.empty((0, dim))  # the rows reserved last
 
     def append(
         self,
@@ -204,38 +183,37 @@ class Records:
         tau: FloatArray | None = None,
     ) -> None:
         """One sample: time, state (its first dim entries), segment, held xi and tau."""
-        self._grow(1)
-        j = self.size
-        self._t[j] = t
-        self._x[j] = x[: self._x.shape[1]]
-        self._seg[j] = seg
+        self._blocks.append((np.array([t]), np.array(x[None, : self.dim], dtype=float), seg))
         if self.sampled:
-            self._xi[j] = xi
-            self._tau[j] = tau
-        self.size = j + 1
+            self._held.append(np.concatenate([cast("FloatArray", xi), cast("FloatArray", tau)]))
+        self.size += 1
 
     def reserve(self, rows: int) -> np.ndarray:
-        """The next ``rows`` state rows (a view, (rows, dim)) for the integrator to fill."""
-        self._grow(rows)
-        return self._x[self.size : self.size + rows]
+        """The next ``rows`` state rows ((rows, dim)) for the integrator to fill."""
+        self._open = np.empty((rows, self.dim))
+        return self._open
 
     def commit(self, ts: np.ndarray, seg: int) -> None:
         """Keep the first ``len(ts)`` rows of :meth:`reserve` (filled), sampled at ``ts``."""
-        j, k = self.size, len(ts)
-        self._t[j : j + k] = ts
-        self._seg[j : j + k] = seg
-        self.size = j + k
+        self._blocks.append((np.array(ts, dtype=float), self._open[: len(ts)], seg))
+        self.size += len(ts)
 
     @property
     def t(self) -> list[float]:
         """The sample times so far [s] (a list, a copy)."""
-        return self._t[: self.size].tolist()
+        return [float(t) for block in self._blocks for t in block[0]]
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(t (N,), x (N, dim), seg (N,), held xi (N, k), held tau (N, m)): views of the
-        filled rows (xi and tau with 0 columns for the continuous loop)."""
-        N = self.size
-        return self._t[:N], self._x[:N], self._seg[:N], self._xi[:N], self._tau[:N]
+        """(t (N,), x (N, dim), seg (N,), held xi (N, k), held tau (N, m)) (xi and tau with 0
+        columns for the continuous loop)."""
+        blocks = self._blocks
+        t = np.concatenate([b[0] for b in blocks]) if blocks else np.empty(0)
+        X = np.concatenate([b[1] for b in blocks]) if blocks else np.empty((0, self.dim))
+        seg = np.repeat([b[2] for b in blocks], [b[0].size for b in blocks]).astype(np.intp)
+        held = np.array(self._held).reshape(len(self._held), self.k + self.m)
+        if not self.sampled:
+            held = np.empty((len(t), 0))
+        return t, X, seg, held[:, : self.k], held[:, self.k :]
 
 
 class ClosedLoop:
