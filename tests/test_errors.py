@@ -27,7 +27,6 @@ PACKAGE = ROOT / "pidpbc_pin"
 INTERNAL_SIGNALS = {
     "pidpbc_pin._meshes._Refused",
     "pidpbc_pin.simulation.closed_loop.NonFinite",
-    "pidpbc_pin.simulation.mujoco._Stopped",
 }
 
 #: The errors that are not ValueErrors, and the built-in type each is instead (README).
