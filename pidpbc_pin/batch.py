@@ -546,11 +546,7 @@ def _summary(traj: Trajectory, settling: Settling) -> list[float]:
 
 
 def _run_chunk(
-    ctrl: Controller,
-    common: Keywords,
-    jobs: _Chunk,
-    keep: bool,
-    settling: Settling,
+    ctrl: Controller, common: Keywords, jobs: _Chunk, keep: bool, settling: Settling
 ) -> _Rows:
     """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
 

@@ -221,9 +221,7 @@ def _compile(mujoco: types.ModuleType, prepared: _Prepared, source: str | None) 
         msg = " ".join(str(exc).split())
         found = re.search(r"Element name '([^']*)'", msg)
         raise URDFError(
-            f"MuJoCo rejected the URDF: {msg}",
-            source,
-            link=found.group(1) if found else None,
+            f"MuJoCo rejected the URDF: {msg}", source, link=found.group(1) if found else None
         ) from exc
 
 

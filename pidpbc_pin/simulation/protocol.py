@@ -231,12 +231,7 @@ class SupportsSignalBatch(Protocol):
     """
 
     def signal_batch(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        xi: np.ndarray,
-        aux: np.ndarray | None,
-        period: float,
+        self, q: np.ndarray, v: np.ndarray, xi: np.ndarray, aux: np.ndarray | None, period: float
     ) -> SignalBatchLike: ...
 
 
