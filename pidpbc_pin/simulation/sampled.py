@@ -180,6 +180,8 @@ class _FixedStep:
 
         self.general = rk4_step(n, np.arange(loop.dim), field)
         self._force = np.zeros(n)  # the held generalised force, in Pinocchio's joint order
+        p = loop.plant  # where the actuated coordinates sit in it:
+        self._actuated = np.arange(p.s, n) if p.permutation is None else p.permutation[1][p.s :]
         self.fast = self._make_fast() if self._fast_applies() else None
         self._last: tuple[FloatArray, float] | None = None  # (x, event value) of the last step
         self.hold(loop.held_tau)
@@ -210,11 +212,10 @@ class _FixedStep:
         if self.fast is None:
             return
         p = self.loop.plant
-        gen = np.zeros(self.loop.n)
-        gen[p.s :] = tau if p.limits is None else p.saturate(tau)
+        force = tau if p.limits is None else p.saturate(tau)
         if p.disturbance_constant is not None:
-            gen[p.s :] += p.disturbance_constant
-        self._force[:] = gen if p.permutation is None else gen[p.permutation[0]]
+            force = force + p.disturbance_constant
+        self._force[self._actuated] = force
 
     def step(self, t: float, x: FloatArray, h: float) -> tuple[FloatArray, float]:
         """One RK4 step of length h from (t, x): (the state, max |state[:2n]|)."""
