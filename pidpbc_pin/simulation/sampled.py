@@ -123,10 +123,11 @@ _Step = Callable[[float, "FloatArray", float], tuple["FloatArray", float]]
 
 
 def rk4_step(n: int, perm: IntArray, accel: Callable[..., object]) -> _Step:
-    """One RK4 step of the field ``accel(t, x, q, w, out)`` (``out`` <- dw/dt for x = (q, w)
-    in the field's order, q = x[:n] and w[:n] = x[n:2n] views of x), by the compiled
-    arithmetic of :mod:`pidpbc_pin._kernels_numba` on buffers made once: the state taken in
-    the field's order (``x[perm]``) and the step's end given back in the caller's."""
+    """One classical RK4 step of x = (q, w), :math:`\\dot q = w_{:n}` and :math:`\\dot w`
+    = ``accel(t, x, q, v, out)`` written into ``out`` (q = x[:n] and v = x[n:2n] are views
+    of x, for a field that reads them), by the compiled arithmetic of
+    :mod:`pidpbc_pin._kernels_numba` on buffers made once. The field sees the state in its
+    own order, ``x[perm]``; the step's end comes back in the caller's."""
     dim = perm.shape[0]
     X0, X2, X3, X4 = (np.empty(dim) for _ in range(4))
     Q0, Q2, Q3, Q4 = (X[:n] for X in (X0, X2, X3, X4))
@@ -161,7 +162,7 @@ class _FixedStep:
     method on that partial step); the controller's stop margin at every tick, where the
     law is evaluated (the run stops at the first tick where it falls below the threshold).
 
-    Every step is one :class:`_Rk4`: on ``pin.aba`` under the held generalised force in
+    Every step is one :func:`rk4_step`: on ``pin.aba`` under the held generalised force in
     Pinocchio's joint order where the plant allows it (no damping, no time-varying
     disturbance, no auxiliary state: the force is constant over the tick), else on the
     engine's checked vector field :meth:`ClosedLoop.rhs`, which also redoes a non-finite
