@@ -460,8 +460,8 @@ class _MujocoRun:
     ``opt.timestep`` is set and then restored. The ticks stay at :math:`kT` whatever
     ``t_final`` is: the law's period T is not changed, the torque of the last tick is held
     to ``t_final``. An output time inside a step is read from one MuJoCo step of the
-    partial length from the step's start, after which the step's start is put back (the
-    run itself does not depend on its output times).
+    partial length from the step's start, made on a copy of MuJoCo's data (the run itself
+    does not depend on its output times).
     """
 
     def __init__(
@@ -476,6 +476,7 @@ class _MujocoRun:
         self.d_fun = p.disturbance_function
         self.d_const = p.disturbance_constant
         self.applied = np.zeros(loop.m)
+        self.scratch = plant.mj.MjData(plant.model)  # where a sample inside a step is made
 
     def apply(self) -> None:
         """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
@@ -549,22 +550,14 @@ class _MujocoRun:
 
     def sample(self, d: mujoco.MjData, ta: float, ts: float, x: FloatArray) -> None:
         """Record the state at ts [s] inside the step of ``d`` that starts at ta: one MuJoCo
-        step of the partial length ts - ta from the step's start; then the state of the
-        step's start is put back (``mj_step`` recomputes everything else from it)."""
-        saved = (
-            d.qpos.copy(),
-            d.qvel.copy(),
-            d.act.copy(),
-            d.qacc_warmstart.copy(),
-            d.qfrc_applied.copy(),
-            d.time,
-        )
-        self.steps(d, ta, ts - ta)
-        self.read(d, x)
+        step of the partial length ts - ta from the step's start, made on a copy of ``d``
+        (``mj_copyData``), so that the run goes on from ``d`` as it was."""
+        plant, scratch = self.plant, self.scratch
+        plant.mj.mj_copyData(scratch, plant.model, d)
+        self.steps(scratch, ta, ts - ta)
+        self.read(scratch, x)
         self.check(ts, x)
-        self.record(ts, x)
-        d.qpos[:], d.qvel[:], d.act[:], d.qacc_warmstart[:], d.qfrc_applied[:] = saved[:5]
-        d.time = saved[5]
+        self.record(ts, x, scratch)
 
     def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
@@ -578,10 +571,11 @@ class _MujocoRun:
             if float(np.max(np.abs(xs))) >= bound:
                 raise NonFinite(t, x.copy(), "", "diverged")
 
-    def record(self, t: float, x: FloatArray) -> None:
-        """Keep the sample (t, x), with MuJoCo's qacc under the force applied in its step."""
+    def record(self, t: float, x: FloatArray, d: mujoco.MjData | None = None) -> None:
+        """Keep the sample (t, x), with MuJoCo's qacc (of ``d``, default the run's data)
+        under the force applied in its step."""
         plant = self.plant
-        d = plant.data
+        d = plant.data if d is None else d
         plant.mj.mj_forward(plant.model, d)  # qacc under the applied force
         self.loop.record(t, x)
         self.qdd.append(d.qacc[plant.dof_index].copy())
@@ -623,8 +617,8 @@ def run_mujoco(o: Options) -> Trajectory:
       :math:`t_s - t_j` from the step's start, as the Pinocchio engine's samples are. Its error
       is that of the run, :math:`O(h^4)` (the global RK4 error at :math:`t_j` plus a
       local :math:`O(h^5)`), not an interpolation error; it costs one RK4 step a sample,
-      and the step's start is put back after it (``qpos``, ``qvel``, ``act``, ``time``:
-      ``mj_step`` recomputes the rest), so the run does not depend on its output times.
+      made on a copy of the data (``mj_copyData``), so the run does not depend on its
+      output times.
 
     A time-varying disturbance is held over each physics step at its value at the step's
     midpoint (an O(h^2) error: MuJoCo's applied force is constant within a step). The
