@@ -4,7 +4,10 @@ of ``pidpbc_pin._kernels_numba``) against a textbook RK4 written here, to ``RTOL
 The step takes the state in the field's order (a permutation of the caller's) and gives the
 end back in the caller's: checked on a linear field x' = F x in a cyclic order of three
 coordinates (not its own inverse, as the bundled models' swaps are), with an auxiliary state,
-and on the closed loop's own vector field against its NumPy RK4.
+on the closed loop's own vector field against its NumPy RK4, and end to end: a sampled run of
+a chain in a cyclic coordinate order on pin.aba against the run on the checked vector field
+(before, the compiled step scattered its end back by the wrong permutation there: 0.48 rad
+off after 0.5 s).
 """
 
 from __future__ import annotations
@@ -84,3 +87,48 @@ def test_step_of_the_closed_loop_is_the_textbook_step_on_its_vector_field():
     got, big = stepper.step(0.0, x, 1e-3)
     assert _close(got, _oracle(loop.rhs, 0.0, x, 1e-3))
     assert big == float(np.abs(got[: 2 * loop.n]).max())
+
+
+_CHAIN = """<robot name="chain3"><link name="base"/>{links}{joints}</robot>"""
+_LINK = (
+    '<link name="{0}"><inertial><origin xyz="0 0 -0.25"/><mass value="1"/>'
+    '<inertia ixx="0.02" ixy="0" ixz="0" iyy="0.02" iyz="0" izz="0.01"/></inertial></link>'
+)
+_JOINT = (
+    '<joint name="{0}" type="revolute"><parent link="{1}"/><child link="{2}"/>'
+    '<origin xyz="0 0 {3}"/><axis xyz="0 1 0"/></joint>'
+)
+
+
+class _PD:
+    """A PD law on the actuated coordinates: a controller of the engine's protocol."""
+
+    state_size = 0
+
+    def __init__(self, robot):
+        self.robot, self.q_star = robot, np.zeros(robot.n)
+
+    def initial_state(self, q0, v0):
+        return np.zeros(0)
+
+    def control(self, q, v, xi):
+        s = self.robot.s
+        return -4.0 * q[s:] - 1.0 * v[s:], np.zeros(0)
+
+
+def test_sampled_run_in_a_cyclic_coordinate_order_is_the_general_run():
+    """A chain whose unactuated joint comes last in the URDF: q = (j3, j1, j2), a cyclic
+    order of Pinocchio's (j1, j2, j3). The run on pin.aba in Pinocchio's order equals the
+    run on the checked vector field (a disturbance function of zeros takes that path)."""
+    links = "".join(_LINK.format(f"l{i}") for i in (1, 2, 3))
+    joints = _JOINT.format("j1", "base", "l1", 0) + _JOINT.format("j2", "l1", "l2", -0.5)
+    joints += _JOINT.format("j3", "l2", "l3", -0.5)
+    robot = pp.Robot.from_urdf(_CHAIN.format(links=links, joints=joints), actuated=["j1", "j2"])
+    assert list(robot.velocity_index) == [2, 0, 1]
+    ctrl, q0 = _PD(robot), np.array([0.3, -0.2, 0.1])
+    kw = {"t_final": 0.5, "n_out": 11, "control_period": 1e-3}
+    fast = pp.simulate(ctrl, q0, **kw)
+    general = pp.simulate(ctrl, q0, disturbance=lambda t: np.zeros(2), **kw)
+    assert fast.success and general.success
+    assert np.abs(fast.q - general.q).max() <= 1e-12 * max(np.abs(general.q).max(), 1.0)
+    assert np.abs(fast.v - general.v).max() <= 1e-12 * max(np.abs(general.v).max(), 1.0)
