@@ -88,18 +88,16 @@ class _Signals:
             return None
         return np.array([plant.disturbance(float(tk)) for tk in self.t]).reshape(self.N, -1)
 
+    @functools.cached_property
     def applied(self) -> np.ndarray:
         """The torque applied to the plant (the commanded one, clipped to the limits)."""
-        if "tau" not in self._values:
-            self._values["tau"] = self.loop.plant.saturate(self.commanded)
-        return cast("FloatArray", self._values["tau"])  # set above, never None
+        return self.loop.plant.saturate(self.commanded)
 
+    @functools.cached_property
     def acceleration(self) -> np.ndarray:
         """qdd at every sample: the plant's forward dynamics under the applied torque (NaN
         where it is undefined); from the signal batches when the plant is the model."""
-        if "qdd" in self._values:
-            return cast("FloatArray", self._values["qdd"])  # set below, never None
-        tau = self.applied()
+        tau = self.applied
         plant = self.loop.plant
         ok = np.isfinite(tau).all(axis=1)
         batches = self.batches
@@ -117,7 +115,6 @@ class _Signals:
             qdd = np.full((self.N, self.loop.n), np.nan)
             for k in np.flatnonzero(ok):
                 qdd[k] = plant.acceleration(float(self.t[k]), self.q[k], self.v[k], tau[k])
-        self._values["qdd"] = qdd
         return qdd
 
     def evaluate(self, part: str = "all") -> dict[str, FloatArray | None]:
@@ -128,9 +125,9 @@ class _Signals:
             if name in self._values:
                 continue
             if name == "tau":
-                self.applied()
+                self._values["tau"] = self.applied
             elif name == "qdd":
-                self.acceleration()
+                self._values["qdd"] = self.acceleration
             else:
                 self._values.update(self.diagnostics(names if part == "all" else (name,)))
         return {name: self._values.get(name) for name in LAZY if name in self._values}
@@ -143,7 +140,7 @@ class _Signals:
         batches = self.batches
         if batches:
             wanted = list(dict.fromkeys(x for name in names for x in _TOGETHER.get(name, (name,))))
-            tau = self.applied() if "u" in wanted else None
+            tau = self.applied if "u" in wanted else None
             parts = [
                 (rows, batch.values(wanted, None if tau is None else tau[rows]))
                 for rows, batch in batches
@@ -153,7 +150,7 @@ class _Signals:
         controllers = self.loop.opts.controllers
         if not all(callable(getattr(c, "diagnostics", None)) for c in controllers):
             return {name: None for name in DIAGNOSTICS}
-        tau, parts = self.applied(), []
+        tau, parts = self.applied, []
         for i, c in enumerate(controllers):
             rows = np.flatnonzero(self.seg == i)
             if rows.size == 0:
