@@ -24,7 +24,6 @@ from dataclasses import dataclass
 from typing import Any, TypedDict, cast
 
 import numpy as np
-import pinocchio as pin
 
 from ..errors import GainError, PidPbcError, SimulationError
 from ..protocols import FloatArray, IntArray
@@ -42,8 +41,6 @@ from .protocol import (
 
 #: ``control(q, v, xi) -> (tau, xi_dot)`` (or ``control_unchecked``)
 _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
-#: ``accel(t, q, v, tau) -> qdd``
-_Accel = Callable[[float, FloatArray, FloatArray, FloatArray], FloatArray]
 #: ``rhs(t, x) -> dx/dt`` and an event ``g(t, x)``
 _Rhs = Callable[[float, FloatArray], FloatArray]
 _Event = Callable[[float, FloatArray], float]
@@ -62,7 +59,7 @@ class Recorded(TypedDict):
     tau: FloatArray | None
 
 
-__all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "finite"]
+__all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "budget_spent", "finite", "law_failure"]
 
 
 def finite(a: np.ndarray) -> bool:
@@ -138,47 +135,43 @@ class Stop:
     x_ok: np.ndarray | None = None
 
 
+def law_failure(exc: Exception) -> tuple[str, str]:
+    """(what failed, status) of a controller that raised: ``"singular_gain"`` for a
+    :class:`~pidpbc_pin.errors.GainError`, else ``"nan"``."""
+    if isinstance(exc, GainError):
+        return f"the control law ({exc})", "singular_gain"
+    return f"the controller's torque ({exc})", "nan"
+
+
+def budget_spent(max_steps: object, t: float, x: np.ndarray) -> Stop:
+    """The stop of a run whose step budget ``max_steps`` is exhausted at (t, x)."""
+    detail = (
+        f"the step budget max_steps = {max_steps} is exhausted (the closed loop needs ever "
+        "smaller steps: very fast or nearly singular motion)"
+    )
+    return Stop("integration_failed", t, np.array(x, dtype=float), detail)
+
+
 class Records:
-    """Samples kept during the run, in arrays filled row by row (grown by doubling).
+    """Samples kept during the run, in blocks of rows joined when the run ends.
 
     Row j holds the time ``t[j]`` [s], the state ``x[j]`` in the layout of
     :class:`ClosedLoop` (dim entries: q, v, xi of the continuous loop, aux, w), the segment
     ``seg[j]`` and, with sampled data, the held controller state ``xi[j]`` (k) and torque
-    ``tau[j]`` (m). The arrays are made at the first sample, with the loop's layout then (an
-    engine may change it after building the loop); :meth:`reserve` gives the integrator rows
-    to write samples into directly, :meth:`commit` keeps those it wrote.
+    ``tau[j]`` (m). The layout is the loop's at the first sample (:meth:`start`; an engine
+    may change it after building the loop); :meth:`reserve` gives the integrator rows to
+    write samples into directly, :meth:`commit` keeps those it wrote.
     """
 
     def __init__(self) -> None:
-        self.size = 0
-        self.sampled = False
-        self._t = np.empty(0)
-        self._seg = np.empty(0, dtype=np.intp)
-        self._x = np.empty((0, 0))
-        self._xi = np.empty((0, 0))
-        self._tau = np.empty((0, 0))
+        self.start(0, 0, 0, False)
 
-    def start(self, dim: int, k: int, m: int, sampled: bool, capacity: int) -> None:
-        """Empty arrays for ``capacity`` rows of a ``dim``-state (xi and tau when sampled)."""
-        cap = max(int(capacity), 4)
-        self.size, self.sampled = 0, sampled
-        self._t = np.empty(cap)
-        self._seg = np.empty(cap, dtype=np.intp)
-        self._x = np.empty((cap, dim))
-        self._xi = np.empty((cap, k if sampled else 0))
-        self._tau = np.empty((cap, m if sampled else 0))
-
-    def _grow(self, rows: int) -> None:
-        need = self.size + rows
-        cap = self._t.shape[0]
-        if need <= cap:
-            return
-        cap = max(need, 2 * cap)
-        for name in ("_t", "_seg", "_x", "_xi", "_tau"):
-            old = getattr(self, name)
-            new = np.empty((cap,) + old.shape[1:], dtype=old.dtype)
-            new[: self.size] = old[: self.size]
-            setattr(self, name, new)
+    def start(self, dim: int, k: int, m: int, sampled: bool, capacity: int = 0) -> None:
+        """No rows yet, of a ``dim``-state (xi and tau when sampled); ``capacity`` is a hint."""
+        self.size, self.dim, self.k, self.m, self.sampled = 0, dim, k, m, sampled
+        self._blocks: list[tuple[np.ndarray, np.ndarray, int]] = []  # (t, x rows, segment)
+        self._held: list[np.ndarray] = []  # (xi, tau) of each row, sampled data
+        self._open = np.empty((0, dim))  # the rows reserved last
 
     def append(
         self,
@@ -189,38 +182,37 @@ class Records:
         tau: FloatArray | None = None,
     ) -> None:
         """One sample: time, state (its first dim entries), segment, held xi and tau."""
-        self._grow(1)
-        j = self.size
-        self._t[j] = t
-        self._x[j] = x[: self._x.shape[1]]
-        self._seg[j] = seg
+        self._blocks.append((np.array([t]), np.array(x[None, : self.dim], dtype=float), seg))
         if self.sampled:
-            self._xi[j] = xi
-            self._tau[j] = tau
-        self.size = j + 1
+            self._held.append(np.concatenate([cast("FloatArray", xi), cast("FloatArray", tau)]))
+        self.size += 1
 
     def reserve(self, rows: int) -> np.ndarray:
-        """The next ``rows`` state rows (a view, (rows, dim)) for the integrator to fill."""
-        self._grow(rows)
-        return self._x[self.size : self.size + rows]
+        """The next ``rows`` state rows ((rows, dim)) for the integrator to fill."""
+        self._open = np.empty((rows, self.dim))
+        return self._open
 
     def commit(self, ts: np.ndarray, seg: int) -> None:
         """Keep the first ``len(ts)`` rows of :meth:`reserve` (filled), sampled at ``ts``."""
-        j, k = self.size, len(ts)
-        self._t[j : j + k] = ts
-        self._seg[j : j + k] = seg
-        self.size = j + k
+        self._blocks.append((np.array(ts, dtype=float), self._open[: len(ts)], seg))
+        self.size += len(ts)
 
     @property
     def t(self) -> list[float]:
         """The sample times so far [s] (a list, a copy)."""
-        return self._t[: self.size].tolist()
+        return [float(t) for block in self._blocks for t in block[0]]
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(t (N,), x (N, dim), seg (N,), held xi (N, k), held tau (N, m)): views of the
-        filled rows (xi and tau with 0 columns for the continuous loop)."""
-        N = self.size
-        return self._t[:N], self._x[:N], self._seg[:N], self._xi[:N], self._tau[:N]
+        """(t (N,), x (N, dim), seg (N,), held xi (N, k), held tau (N, m)) (xi and tau with 0
+        columns for the continuous loop)."""
+        blocks = self._blocks
+        t = np.concatenate([b[0] for b in blocks]) if blocks else np.empty(0)
+        X = np.concatenate([b[1] for b in blocks]) if blocks else np.empty((0, self.dim))
+        seg = np.repeat([b[2] for b in blocks], [b[0].size for b in blocks]).astype(np.intp)
+        held = np.array(self._held).reshape(len(self._held), self.k + self.m)
+        if not self.sampled:
+            held = np.empty((len(t), 0))
+        return t, X, seg, held[:, : self.k], held[:, self.k :]
 
 
 class ClosedLoop:
@@ -260,9 +252,7 @@ class ClosedLoop:
         continuous run without auxiliary states or dissipation record, on a plain plant that
         is the controllers' own model (that object, or one whose Pinocchio model compares
         equal, with the same coordinate order), every controller of the schedule offering
-        one. Then the checked :meth:`rhs` takes the acceleration from
-        :meth:`Plant.model_acceleration` (the fused field's arithmetic) instead of
-        ``pin.aba``."""
+        one."""
         p, opts = self.plant, self.opts
         if self.sampled or self.n_aux or opts.record_dissipation or not p.plain:
             return False
@@ -335,11 +325,8 @@ class ClosedLoop:
                 self._law_of = c
                 self._law = getattr(c, "control_unchecked", None) or c.control
             tau, xidot = cast("_Law", self._law)(q, v, xi)
-        except GainError as exc:
-            self.monitor.flag(t, x, f"the control law ({exc})", "singular_gain")
-            return None, None
         except (PidPbcError, np.linalg.LinAlgError) as exc:
-            self.monitor.flag(t, x, f"the controller's torque ({exc})")
+            self.monitor.flag(t, x, *law_failure(exc))
             return None, None
         if type(tau) is not np.ndarray:
             tau = np.asarray(tau, dtype=float)
@@ -362,7 +349,7 @@ class ClosedLoop:
         if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
             return self.rhs
         monitor, loop, general = self.monitor, self, self.rhs
-        accel = self.pinocchio_acceleration() or self.plant.acceleration
+        accel = self.plant.acceleration
         has_state = self.k > 0
         # (controller, its control call, calls made): a cell of mixed slots
         law: list[Any] = [None, None, 0]
@@ -437,32 +424,6 @@ class ClosedLoop:
         rhs.many = many  # type: ignore[attr-defined]
         return rhs
 
-    def pinocchio_acceleration(self) -> _Accel | None:
-        """``plant.acceleration`` as a closure over ``pin.aba`` for the plain plant (no
-        damping, disturbance or limits; configuration = coordinates), the force set in
-        Pinocchio's joint order directly; ``None`` otherwise."""
-        p = self.plant
-        if not p.direct_aba or p.D is not None or p.has_disturbance or p.limits is not None:
-            return None
-        model, data, aba = p.robot.model, p.robot.data, pin.aba
-        force = np.zeros(self.n)
-        if p.permutation is None:
-            s = p.s
-
-            def acc_plain(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-                force[s:] = tau
-                return np.array(aba(model, data, q, v, force))
-
-            return acc_plain
-        inv, idx = p.permutation
-        act = idx[p.s :]  # where the actuated coordinates sit in Pinocchio's order
-
-        def acc_permuted(t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-            force[act] = tau
-            return aba(model, data, q[inv], v[inv], force)[idx]
-
-        return acc_permuted
-
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
         self.monitor.nfev += 1
@@ -488,10 +449,7 @@ class ClosedLoop:
             if self.k:
                 out[self.i_xi : self.i_aux] = xidot
         out[:n] = v
-        if self.fused:
-            out[n : 2 * n] = self.plant.model_acceleration(q, v, tau)
-        else:
-            out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
+        out[n : 2 * n] = self.plant.acceleration(t, q, v, self.plant.saturate(tau))
         if self.n_aux:
             out[self.i_aux : self.i_w] = cast("SupportsAuxiliary", c).auxiliary_rate(
                 q, v, xi, xidot

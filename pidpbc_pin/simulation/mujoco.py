@@ -57,12 +57,12 @@ import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, SupportsFloat, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .. import _meshes
+from .. import _meshes, validation
 from .._lazy import LazyModule
 from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
 from ..protocols import FloatArray
@@ -79,7 +79,7 @@ from .closed_loop import (
 from .engine import ENGINES, simulate
 from .options import Options, given, set_field
 from .protocol import Controller
-from .sampled import _Ticker, _ticks
+from .sampled import _Ticker, march
 from .trajectory import Trajectory
 
 # MuJoCo is imported by the first run on it (_import_mujoco says how to install it)
@@ -117,15 +117,10 @@ class _Prepared:
     dropped: tuple[tuple[str, str, str], ...]  # (link, mesh file name, why)
 
 
-def _inertia_tensor(el: ET.Element) -> FloatArray:
-    g = {k: float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-    return np.array(
-        [
-            [g["ixx"], g["ixy"], g["ixz"]],
-            [g["ixy"], g["iyy"], g["iyz"]],
-            [g["ixz"], g["iyz"], g["izz"]],
-        ]
-    )
+def _child(parent: ET.Element, tag: str, **defaults: str) -> ET.Element:
+    """The first ``tag`` child of ``parent``, made (with the attributes ``defaults``) if none."""
+    found = parent.find(tag)
+    return ET.SubElement(parent, tag, defaults) if found is None else found
 
 
 def _floor_inertial(
@@ -136,19 +131,19 @@ def _floor_inertial(
     The tensor gets :math:`(\\delta - \\lambda_{min})\\mathbb 1` added (same principal axes,
     triangle inequality kept). Returns (added mass [kg], added moment [kg m^2]) or None.
     """
-    inertial = link.find("inertial")
-    if inertial is None:
-        inertial = ET.SubElement(link, "inertial")
-    mass_el = inertial.find("mass")
-    if mass_el is None:
-        mass_el = ET.SubElement(inertial, "mass", value="0")
-    inertia_el = inertial.find("inertia")
-    if inertia_el is None:
-        inertia_el = ET.SubElement(inertial, "inertia")
-        for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
-            inertia_el.set(k, "0")
+    inertial = _child(link, "inertial")
+    mass_el = _child(inertial, "mass", value="0")
+    inertia_el = _child(
+        inertial, "inertia", **dict.fromkeys(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), "0")
+    )
     mass = float(mass_el.get("value", "0"))
-    lam = float(np.linalg.eigvalsh(_inertia_tensor(inertia_el))[0])
+    i = {k: float(inertia_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    tensor = [
+        [i["ixx"], i["ixy"], i["ixz"]],
+        [i["ixy"], i["iyy"], i["iyz"]],
+        [i["ixz"], i["iyz"], i["izz"]],
+    ]
+    lam = float(np.linalg.eigvalsh(np.array(tensor))[0])
     dm = max(min_mass - mass, 0.0)
     di = max(min_inertia - lam, 0.0)
     if dm == 0.0 and di == 0.0:
@@ -228,9 +223,7 @@ def _compile(mujoco: types.ModuleType, prepared: _Prepared, source: str | None) 
         msg = " ".join(str(exc).split())
         found = re.search(r"Element name '([^']*)'", msg)
         raise URDFError(
-            f"MuJoCo rejected the URDF: {msg}",
-            source,
-            link=found.group(1) if found else None,
+            f"MuJoCo rejected the URDF: {msg}", source, link=found.group(1) if found else None
         ) from exc
 
 
@@ -284,9 +277,9 @@ class MujocoPlant:
             raise ConfigurationError(
                 f"integrator must be one of {', '.join(integrators)}, got {integrator!r}"
             )
-        timestep = _positive(timestep, "timestep [s]")
-        _positive(min_mass, "min_mass [kg]")
-        _positive(min_inertia, "min_inertia [kg m^2]")
+        timestep = validation.positive("timestep", timestep, unit="[s]")
+        validation.positive("min_mass", min_mass, unit="[kg]")
+        validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
         self.robot = robot
         prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia), joint_limits)
         for link, fname, why in prepared.dropped:
@@ -376,14 +369,9 @@ class MujocoPlant:
 
     def reset(self, q: ArrayLike, v: ArrayLike | None = None) -> None:
         """Set the state to (q, v) (v = 0 by default), time 0, no applied force."""
-        n = self.robot.n
-        q = _vector(q, n, "q", self.robot.coordinate_names)
-        v = np.zeros(n) if v is None else _vector(v, n, "v", self.robot.coordinate_names)
-        mj, d = self.mj, self.data
-        mj.mj_resetData(self.model, d)
-        d.qpos[self.qpos_index] = q
-        d.qvel[self.dof_index] = v
-        mj.mj_forward(self.model, d)
+        q, v = self._state(q, v)
+        self.mj.mj_resetData(self.model, self.data)
+        self._at(q, v)
 
     def set_torque(self, tau: ArrayLike) -> None:
         """Apply the actuated forces tau (m,) [N] or [N m] as generalised forces."""
@@ -396,7 +384,7 @@ class MujocoPlant:
 
         dt must be a whole number of physics steps (``timestep``).
         """
-        tau = _vector(tau, self.robot.m, "tau", self.robot.actuated_joints)
+        tau = self._torque(tau)
         k = 1 if dt is None else self.steps_for(dt)
         self.set_torque(tau)
         self.mj.mj_step(self.model, self.data, k)
@@ -404,7 +392,7 @@ class MujocoPlant:
     def steps_for(self, dt: float) -> int:
         """Number of physics steps in dt [s]; ConfigurationError unless a whole number."""
         h = self.timestep
-        dt = _positive(dt, "dt [s]")
+        dt = validation.positive("dt", dt, unit="[s]")
         k = round(dt / h)
         if k < 1 or abs(k * h - dt) > 1e-9 * dt:
             raise ConfigurationError(
@@ -413,15 +401,22 @@ class MujocoPlant:
         return int(k)
 
     # ------------------------------------------------------------------ dynamics terms
+    def _state(self, q: ArrayLike, v: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
+        """(q, v) checked, v = 0 by default."""
+        names = self.robot.coordinate_names
+        q = _vector("q", q, names)
+        return q, np.zeros(q.size) if v is None else _vector("v", v, names)
+
+    def _torque(self, tau: ArrayLike) -> FloatArray:
+        return _vector("tau", tau, self.robot.actuated_joints)
+
     def _at(self, q: ArrayLike, v: ArrayLike | None, tau: ArrayLike | None = None) -> None:
-        n = self.robot.n
-        d = self.data
-        d.qpos[self.qpos_index] = _vector(q, n, "q", self.robot.coordinate_names)
-        d.qvel[self.dof_index] = (
-            np.zeros(n) if v is None else _vector(v, n, "v", self.robot.coordinate_names)
-        )
-        self.set_torque(np.zeros(self.robot.m) if tau is None else tau)
-        self.mj.mj_forward(self.model, d)
+        """The data at (q, v) under tau (default 0), checked, forward dynamics computed."""
+        q, v = self._state(q, v)
+        self.data.qpos[self.qpos_index] = q
+        self.data.qvel[self.dof_index] = v
+        self.set_torque(np.zeros(self.robot.m) if tau is None else self._torque(tau))
+        self.mj.mj_forward(self.model, self.data)
 
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """MuJoCo's M(q) (n, n) in the paper's order (``mj_fullM``); changes ``data``."""
@@ -440,40 +435,18 @@ class MujocoPlant:
 
     def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """:math:`\\ddot q` (n,) with actuated forces tau (m,), MuJoCo's ``qacc``."""
-        self._at(q, v, _vector(tau, self.robot.m, "tau", self.robot.actuated_joints))
+        self._at(q, v, tau)
         return self.data.qacc[self.dof_index].copy()
 
 
-def _positive(x: object, what: str) -> float:
-    try:
-        val = float(cast("SupportsFloat", x))  # anything else raises TypeError
-    except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"{what} must be a number, got {x!r}") from exc
-    if not (math.isfinite(val) and val > 0):
-        raise ConfigurationError(f"{what} must be finite and > 0, got {x!r}")
-    return val
-
-
-def _vector(x: ArrayLike, size: int, what: str, names: Sequence[str] = ()) -> FloatArray:
-    arr = np.asarray(x, dtype=float)
-    if arr.ndim == 0 and size == 1:
-        arr = arr.reshape(1)
-    if arr.shape != (size,):
-        raise ConfigurationError(
-            f"{what} has shape {arr.shape}; expected ({size},) (coordinates {tuple(names)})"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigurationError(f"{what} has non-finite entries (NaN or inf): {arr}")
-    return arr
+def _vector(name: str, x: ArrayLike, names: Sequence[str]) -> FloatArray:
+    """:func:`pidpbc_pin.validation.vector` of one entry per name (a number for a single
+    one)."""
+    one = np.ndim(x) == 0 and len(names) == 1
+    return validation.vector(name, np.reshape(x, 1) if one else x, len(names), names=names)
 
 
 # ---------------------------------------------------------------------------- the loop
-class _Stopped(Exception):
-    def __init__(self, stop: Stop) -> None:
-        super().__init__(stop.status)
-        self.stop = stop
-
-
 class _MujocoRun:
     """The sampled-data loop of the engine's :class:`ClosedLoop` with MuJoCo as the plant.
 
@@ -489,8 +462,8 @@ class _MujocoRun:
     ``opt.timestep`` is set and then restored. The ticks stay at :math:`kT` whatever
     ``t_final`` is: the law's period T is not changed, the torque of the last tick is held
     to ``t_final``. An output time inside a step is read from one MuJoCo step of the
-    partial length from the step's start, after which the step's start is put back (the
-    run itself does not depend on its output times).
+    partial length from the step's start, made on a copy of MuJoCo's data (the run itself
+    does not depend on its output times).
     """
 
     def __init__(
@@ -505,6 +478,7 @@ class _MujocoRun:
         self.d_fun = p.disturbance_function
         self.d_const = p.disturbance_constant
         self.applied = np.zeros(loop.m)
+        self.scratch = plant.mj.MjData(plant.model)  # where a sample inside a step is made
 
     def apply(self) -> None:
         """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
@@ -538,7 +512,9 @@ class _MujocoRun:
         x[:n] = d.qpos[plant.qpos_index]
         x[n : 2 * n] = d.qvel[plant.dof_index]
 
-    def integrate(self, t0: float, x: FloatArray, t1: float, t_out: FloatArray) -> None:
+    def integrate(
+        self, t0: float, x: FloatArray, t1: float, t_out: FloatArray
+    ) -> tuple[None, FloatArray]:
         """From t0 to t1 [s] (consecutive instants), recording the samples ``t_out`` in
         (t0, t1); x is the loop's state, read and checked at t1."""
         n_steps = max(1, math.ceil((t1 - t0) / self.h - 1e-9))
@@ -572,25 +548,18 @@ class _MujocoRun:
         self.check(t1, x)
         if self.report is not None:
             self.report(t1)
+        return None, x
 
     def sample(self, d: mujoco.MjData, ta: float, ts: float, x: FloatArray) -> None:
         """Record the state at ts [s] inside the step of ``d`` that starts at ta: one MuJoCo
-        step of the partial length ts - ta from the step's start; then the state of the
-        step's start is put back (``mj_step`` recomputes everything else from it)."""
-        saved = (
-            d.qpos.copy(),
-            d.qvel.copy(),
-            d.act.copy(),
-            d.qacc_warmstart.copy(),
-            d.qfrc_applied.copy(),
-            d.time,
-        )
-        self.steps(d, ta, ts - ta)
-        self.read(d, x)
+        step of the partial length ts - ta from the step's start, made on a copy of ``d``
+        (``mj_copyData``), so that the run goes on from ``d`` as it was."""
+        plant, scratch = self.plant, self.scratch
+        plant.mj.mj_copyData(scratch, plant.model, d)
+        self.steps(scratch, ta, ts - ta)
+        self.read(scratch, x)
         self.check(ts, x)
-        self.record(ts, x)
-        d.qpos[:], d.qvel[:], d.act[:], d.qacc_warmstart[:], d.qfrc_applied[:] = saved[:5]
-        d.time = saved[5]
+        self.record(ts, x, scratch)
 
     def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
@@ -600,59 +569,30 @@ class _MujocoRun:
         bound = loop.opts.max_state_norm
         if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
             if not np.all(np.isfinite(xs)):
-                raise _Stopped(Stop("nan", t, x.copy(), "the MuJoCo state"))
+                raise NonFinite(t, x.copy(), "the MuJoCo state")
             if float(np.max(np.abs(xs))) >= bound:
-                raise _Stopped(Stop("diverged", t, x.copy(), ""))
+                raise NonFinite(t, x.copy(), "", "diverged")
 
-    def record(self, t: float, x: FloatArray) -> None:
-        """Keep the sample (t, x), with MuJoCo's qacc under the force applied in its step."""
+    def record(self, t: float, x: FloatArray, d: mujoco.MjData | None = None) -> None:
+        """Keep the sample (t, x), with MuJoCo's qacc (of ``d``, default the run's data)
+        under the force applied in its step."""
         plant = self.plant
-        d = plant.data
+        d = plant.data if d is None else d
         plant.mj.mj_forward(plant.model, d)  # qacc under the applied force
         self.loop.record(t, x)
         self.qdd.append(d.qacc[plant.dof_index].copy())
 
     def tick(self, t: float, x: FloatArray) -> None:
-        try:
-            self.ticker.tick(t, x)
-        except NonFinite as exc:
-            raise _Stopped(Stop(exc.status, exc.t, exc.x, exc.what)) from exc
+        self.ticker.tick(t, x)
         self.apply()
 
     def run(self) -> Stop | None:
-        """Run every segment, as :func:`~pidpbc_pin.simulation.sampled.run_sampled` does;
-        returns the engine's ``Stop`` or None."""
-        loop = self.loop
-        o = loop.opts
-        grid = o.grid
-        grid_set = set(grid.tolist())
-        x = loop.initial_state()
+        """Every segment, on the schedule of the Pinocchio engine's sampled-data mode
+        (:func:`~pidpbc_pin.simulation.sampled.march`); the engine's ``Stop`` or None."""
         try:
-            for seg in range(len(o.controllers)):
-                ta, tb = o.bounds[seg], o.bounds[seg + 1]
-                if seg > 0:
-                    loop.switch(seg, x)
-                inner = grid[(grid > ta) & (grid < tb)]
-                ticks = _ticks(ta, tb, o.period, grid)
-                tick_set = set(ticks)
-                edges = sorted(set([ta] + ticks))
-                ends = [*edges[1:], tb]
-                k_ends = np.searchsorted(inner, ends, side="left").tolist()
-                k0 = 0
-                for j, te in enumerate(edges):
-                    if te in tick_set:
-                        self.tick(te, x)
-                    if j == 0 or te in grid_set:
-                        self.record(te, x)
-                    k1 = k_ends[j]
-                    while k0 < k1 and inner[k0] <= te:
-                        k0 += 1
-                    self.integrate(te, x, ends[j], inner[k0:k1])
-                    k0 = k1
-                self.record(tb, x)
-        except _Stopped as stopped:
-            return stopped.stop
-        return None
+            return march(self.loop, self.tick, self.record, self.integrate)[0]
+        except NonFinite as exc:
+            return Stop(exc.status, exc.t, exc.x, exc.what)
 
 
 def run_mujoco(o: Options) -> Trajectory:
@@ -679,8 +619,8 @@ def run_mujoco(o: Options) -> Trajectory:
       :math:`t_s - t_j` from the step's start, as the Pinocchio engine's samples are. Its error
       is that of the run, :math:`O(h^4)` (the global RK4 error at :math:`t_j` plus a
       local :math:`O(h^5)`), not an interpolation error; it costs one RK4 step a sample,
-      and the step's start is put back after it (``qpos``, ``qvel``, ``act``, ``time``:
-      ``mj_step`` recomputes the rest), so the run does not depend on its output times.
+      made on a copy of the data (``mj_copyData``), so the run does not depend on its
+      output times.
 
     A time-varying disturbance is held over each physics step at its value at the step's
     midpoint (an O(h^2) error: MuJoCo's applied force is constant within a step). The
@@ -798,7 +738,7 @@ def simulate_mujoco(
             "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
             " (and takes control_period as its own argument, not in a Feedback)"
         )
-    T = _positive(control_period, "control_period [s]")
+    T = validation.positive("control_period", control_period, unit="[s]")
     kw = set_field(set_field(options, "control_period", T), "max_step", T / int(substeps))
     return simulate(ctrl, q0, v0, t_final, setpoints, engine="mujoco", **kw)
 
