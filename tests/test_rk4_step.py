@@ -75,8 +75,13 @@ def test_step_of_the_closed_loop_is_the_textbook_step_on_its_vector_field():
         k: p.default
         for k, p in inspect.signature(simulate).parameters.items()
         if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
+        and p.kind is not inspect.Parameter.VAR_KEYWORD
     }
-    kw.update(control_period=1e-3, record_dissipation=True, damping=True)
+    kw.update(
+        feedback=pp.Feedback(control_period=1e-3),
+        solver=pp.Solver(record_dissipation=True),
+        physics=pp.Physics(damping=True),
+    )
     q0 = np.array([0.3, -0.2, -0.5, 0.4])
     loop = closed_loop.ClosedLoop(options.make_options(ctrl, q0, None, 1.0, (), kw))
     stepper = sampled._FixedStep(loop, None)
@@ -126,9 +131,13 @@ def test_sampled_run_in_a_cyclic_coordinate_order_is_the_general_run():
     robot = pp.Robot.from_urdf(_CHAIN.format(links=links, joints=joints), actuated=["j1", "j2"])
     assert list(robot.velocity_index) == [2, 0, 1]
     ctrl, q0 = _PD(robot), np.array([0.3, -0.2, 0.1])
-    kw = {"t_final": 0.5, "n_out": 11, "control_period": 1e-3}
+    kw = {
+        "t_final": 0.5,
+        "solver": pp.Solver(n_out=11),
+        "feedback": pp.Feedback(control_period=1e-3),
+    }
     fast = pp.simulate(ctrl, q0, **kw)
-    general = pp.simulate(ctrl, q0, disturbance=lambda t: np.zeros(2), **kw)
+    general = pp.simulate(ctrl, q0, physics=pp.Physics(disturbance=lambda t: np.zeros(2)), **kw)
     assert fast.success and general.success
     assert np.abs(fast.q - general.q).max() <= 1e-12 * max(np.abs(general.q).max(), 1.0)
     assert np.abs(fast.v - general.v).max() <= 1e-12 * max(np.abs(general.v).max(), 1.0)
