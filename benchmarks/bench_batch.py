@@ -48,6 +48,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from _baseline import beside
 
 import pidpbc_pin as pp
 from pidpbc_pin import batch
@@ -217,6 +218,8 @@ def summary(rows: list[dict[str, Any]], cores: int) -> None:
         f"{'backend':<36} {'runs/s':>7} {'x serial':>9} {'start-up':>15} {'CPU/run':>8} "
         f"{'10^4 runs':>10} {'idle cores':>11}"
     )
+    for r in rows:
+        beside("batch", f"{r['projected'] / 60:.2f} ({r['label']})")
     for r in rows:
         print(
             f"{r['label']:<36} {r['rate']:7.1f} {r['rate'] / serial:9.2f} "

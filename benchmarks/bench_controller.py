@@ -33,6 +33,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
+from _baseline import beside
 from _timing import best_run, mean_call
 
 import pidpbc_pin as pp
@@ -113,6 +114,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f"   {'ctrl.evaluate(q, v, z1)':<32} {t_eval * 1e6:8.2f} us   (tau, y_d, det K)")
     print(f"   {'robot.forward_dynamics':<32} {t_fd * 1e6:8.2f} us")
     print(f"   ratio torque / Pinocchio sum = {t_torque / pin_sum:.2f}   (aim <= {AIM_TORQUE:g})")
+    beside("torque", f"{t_torque / pin_sum:.2f}")
     print(f"   ratio evaluate / Pinocchio sum = {t_eval / pin_sum:.2f}")
     print()
 

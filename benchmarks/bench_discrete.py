@@ -27,6 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 import pinocchio as pin
+from _baseline import beside
 from _timing import mean_call
 
 import pidpbc_pin as pp
@@ -69,6 +70,7 @@ def _measure(name: str, number: int, repeats: int) -> None:
     print(f"  step                       {1e6 * t_step:8.2f} us")
     print(f"  Pinocchio calls of a tick  {1e6 * pin_cost:8.2f} us  (crba + Coriolis + gravity)")
     print(f"  step / Pinocchio           {t_step / pin_cost:8.2f}")
+    beside("discrete", f"{1e6 * t_step:.2f} ({name})")
     for label, t_sat in (("z1 = z1_pid", t_sync), ("z1 held", t_held)):
         print(
             f"  step, saturated, {label:11s} {1e6 * t_sat:6.2f} us  "

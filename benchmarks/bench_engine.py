@@ -43,6 +43,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from _baseline import beside
 from _timing import best_run
 
 import pidpbc_pin as pp
@@ -352,6 +353,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"   ratio = {t2 / tb:.2f}   (aim <= {AIM_ENGINE:g}); per evaluation "
         f"{t2 / tr2.nfev * 1e6:.1f} us vs {tb / nfev_bare * 1e6:.1f} us"
     )
+    beside("closed_loop", f"{t2 / tb:.2f}")
 
     ts, trs = best_run(
         lambda: run(2, feedback=pp.Feedback(control_period=1e-3)), max(1, args.repeats // 3)

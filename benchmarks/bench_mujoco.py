@@ -34,6 +34,7 @@ import timeit
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from _baseline import beside
 
 import pidpbc_pin as pp
 
@@ -199,6 +200,7 @@ def bench(name: str, t_final: float, repeats: int) -> dict[str, float]:
     }
     for k, r in ratios.items():
         print(f"  ratio {k:52s} {r:7.2f}")
+    beside("sampled", f"{wall['pinocchio'] / wall['law']:.2f} ({name})")
     return ratios
 
 
