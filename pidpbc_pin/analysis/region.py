@@ -50,8 +50,10 @@ from numpy.typing import ArrayLike
 from .. import _progress, law, validation
 from ..controller import PIDPBC
 from ..errors import ConfigurationError, PidPbcError
+from ..ida import IDAPBC
 from ..reports import Result, domain_text, evidence, evidence_text
 from ._types import Box, DomainLike
+from .region_ida import ida_region
 
 if TYPE_CHECKING:
     from ..controller import PIDPBC
@@ -1151,6 +1153,8 @@ def region_of_attraction(
       form) lowered to the smallest V at seeded states of the ellipsoid where the nonlinear
       closed loop's :math:`\\dot V = 2 \\tilde x^\\top P f(x) \\ge 0` (two rounds of
       ``samples`` states, then SLSQP from the best); inside, V decreases strictly.
+    * **IDA-PBC** (:class:`~pidpbc_pin.IDAPBC`): the sub-level set of its H_d inside the
+      box with q_r cut to the design's interval (:mod:`pidpbc_pin.analysis.region_ida`).
     * **Torque limits** :math:`|\\tau_i| \\le b_i` (``torque_limits``): the level is further
       lowered to the smallest value of the Lyapunov function over sampled states whose
       torque exceeds the limit, so that on the samples the torque stays within it in the
@@ -1206,6 +1210,8 @@ def region_of_attraction(
     box = validation.domain(robot, domain, centre=q_star)
     validation.require_inside(robot, q_star, box, "the equilibrium q*")
     limit = torque_limit(robot, torque_limits)
+    if isinstance(ctrl, IDAPBC):  # its H_d: pidpbc_pin.analysis.region_ida
+        return RegionEstimate(**ida_region(ctrl, box, samples, seed, bool(refine), limit))
     if isinstance(ctrl, PIDPBC):
         if ctrl.derivative != "exact":
             raise ConfigurationError(

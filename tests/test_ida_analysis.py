@@ -1,0 +1,104 @@
+"""IDA-PBC in the analysis layer: its certified region, its tuning, the CLI's method.
+
+The region's level is checked against the controller's closed-form certificate
+(``certified_level``, the interval ends' V_p), its states by runs on Pinocchio's ``aba``
+(H_d never increases, the run converges), its torque-limited version against the torque
+evaluated at sampled states.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import pidpbc_pin as pp
+
+ROBOTS = ("cart_pole", "cart_pendulum_incline", "inertia_wheel_pendulum")
+T_FINAL = {"cart_pole": 15.0, "cart_pendulum_incline": 15.0, "inertia_wheel_pendulum": 5.0}
+#: H_d(t) may rise above its past minimum by the run's integration error only (relative to
+#: H_d(0), rtol 1e-9 on the state).
+BALANCE_TOL = 1e-5
+
+
+@pytest.fixture(scope="module", params=ROBOTS)
+def ida(request: pytest.FixtureRequest) -> pp.IDAPBC:
+    robot = pp.load_model(request.param)
+    return pp.IDAPBC(robot, np.zeros(robot.n))
+
+
+@pytest.fixture(scope="module")
+def region(ida: pp.IDAPBC) -> pp.RegionEstimate:
+    return pp.region_of_attraction(ida, samples=256, seed=0, torque_limits=None)
+
+
+# ------------------------------------------------------------------ item 2: the region
+def test_region_level_below_certificate(ida: pp.IDAPBC, region: pp.RegionEstimate) -> None:
+    """level <= certified_level (the interval ends' V_p, the exact minimum of V_d there);
+    equal when the interval binds; > 0; the evidence says its domain and samples."""
+    c_star = ida.certified_level()
+    assert 0.0 < region.level <= c_star * (1 + 1e-12)
+    if region.binding == "interval":
+        assert region.level == pytest.approx(c_star, rel=1e-12)
+        assert ida.lyapunov(region.binding_q, np.zeros(ida.robot.n)) == pytest.approx(c_star)
+    else:
+        assert region.binding == "domain"
+    lo, hi = region.domain
+    assert lo[ida.r] >= ida.interval[0] and hi[ida.r] <= ida.interval[1]
+    assert region.samples == 256 and region.seed == 0
+    assert "256 seeded samples" in str(region)
+    assert region.lyapunov.startswith("H_d")
+    assert 0.0 < region.fraction < 1.0
+
+
+def test_region_states_converge(ida: pp.IDAPBC, region: pp.RegionEstimate) -> None:
+    """3 seeded states of the region (with velocity): each in ``ida.contains`` (the region
+    is inside the controller's certified set), H_d non-increasing, the run converges."""
+    qs, vs = region.sample(3, seed=1)
+    for q0, v0 in zip(qs, vs, strict=True):
+        assert region.contains(q0, v0) and ida.contains(q0, v0)
+        assert ida.lyapunov(q0, v0) <= region.level
+        traj = pp.simulate(ida, q0, v0, t_final=T_FINAL[ida.robot.name], rtol=1e-9, atol=1e-11)
+        assert traj.status == "success", traj.message
+        Hd = np.asarray(traj.H_d)
+        assert np.max(np.diff(Hd)) <= BALANCE_TOL * max(Hd[0], 1e-12)
+        assert traj.converged, (ida.robot.name, q0, v0, traj.q[-1])
+
+
+def test_region_outside_points() -> None:
+    """A state above the level, and a configuration with q_r beyond the interval, are not
+    in the region."""
+    ida = pp.IDAPBC(pp.load_model("cart_pole"), np.zeros(2))
+    reg = pp.region_of_attraction(ida, samples=128, torque_limits=None)
+    q = np.zeros(2)
+    q[ida.r] = 1.01 * ida.interval[1]
+    assert not reg.contains(q)
+    v = np.zeros(2)
+    v[0] = 1.0
+    while ida.lyapunov(np.zeros(2), v) <= reg.level:
+        v *= 2.0
+    assert not reg.contains(np.zeros(2), v)
+    assert reg.contains(np.zeros(2), 1e-6 * v)
+
+
+def test_torque_limit_shrinks_region() -> None:
+    """With a limit below the unlimited region's peak torque the level drops, the torque
+    binds, and on seeded states of the new region |tau| stays within the limit (up to the
+    samples' evidence: checked at 40 states drawn in it)."""
+    ida = pp.IDAPBC(pp.load_model("cart_pole"), np.zeros(2))
+    free = pp.region_of_attraction(ida, samples=256, torque_limits=None)
+    assert free.peak_torque is not None
+    bound = 0.3 * float(free.peak_torque[0])
+    tight = pp.region_of_attraction(ida, samples=256, torque_limits=bound)
+    assert tight.binding == "torque"
+    assert 0.0 < tight.level < free.level
+    assert tight.binding_state is not None
+    x = tight.binding_state
+    n = ida.robot.n
+    assert np.max(np.abs(ida.torque(x[:n], x[n:]))) == pytest.approx(bound, rel=1e-6)
+    assert ida.lyapunov(x[:n], x[n:]) == pytest.approx(tight.level)
+    qs, vs = tight.sample(40, seed=2)
+    peak = max(np.max(np.abs(ida.torque(q, v))) for q, v in zip(qs, vs, strict=True))
+    assert peak <= bound * (1 + 1e-6)
+    # a limit above the peak changes nothing
+    loose = pp.region_of_attraction(ida, samples=256, torque_limits=10 * free.peak_torque[0])
+    assert loose.level == pytest.approx(free.level) and loose.binding == free.binding
