@@ -102,3 +102,60 @@ def test_torque_limit_shrinks_region() -> None:
     # a limit above the peak changes nothing
     loose = pp.region_of_attraction(ida, samples=256, torque_limits=10 * free.peak_torque[0])
     assert loose.level == pytest.approx(free.level) and loose.binding == free.binding
+
+
+# ------------------------------------------------------------------ item 3: tuning
+@pytest.fixture(scope="module")
+def tuned() -> tuple[pp.Robot, object]:
+    robot = pp.load_model("inertia_wheel_pendulum")
+    res = pp.tune_gains(robot, np.zeros(2), method="idapbc", seed=0, maxiter=10, samples=128)
+    return robot, res
+
+
+def test_tune_idapbc_result(tuned: tuple[pp.Robot, object]) -> None:
+    """An IDAPBC whose conditions hold (check_idapbc with its M_d*), decay_rate = -max Re of
+    its poles, at least the untuned default's decay, and a region with evidence."""
+    robot, res = tuned
+    ctrl = res.controller
+    assert isinstance(ctrl, pp.IDAPBC)
+    assert res.decay_rate == pytest.approx(-float(ctrl.poles().real.max()), rel=1e-12)
+    assert pp.check_idapbc(robot, np.zeros(2), inertia=ctrl.inertia).holds
+    assert res.report.holds
+    default = pp.IDAPBC(robot, np.zeros(2))
+    assert res.default_decay_rate == pytest.approx(-float(default.poles().real.max()))
+    assert res.decay_rate >= res.default_decay_rate * (1 - 1e-9)
+    assert res.region.level > 0 and res.region.lyapunov.startswith("H_d")
+    assert "Tuned IDA-PBC" in str(res) and res.to_dict()["method"] == "idapbc"
+
+
+def test_tune_idapbc_reproducible(tuned: tuple[pp.Robot, object]) -> None:
+    """Same seed, same design (to the bit); the search is seeded."""
+    robot, res = tuned
+    again = pp.tune_gains(robot, np.zeros(2), method="idapbc", seed=0, maxiter=10, samples=128)
+    assert (again.kappa, again.rho, again.nu) == (res.kappa, res.rho, res.nu)
+    assert np.array_equal(again.controller.K_v, res.controller.K_v)
+    assert again.decay_rate == res.decay_rate
+
+
+def test_tune_idapbc_torque_limit() -> None:
+    """A limit the decay optimum's region exceeds: P and K_v scaled down, the note says so,
+    the region's sampled states keep |tau| within the limit."""
+    robot = pp.load_model("cart_pole")
+    res = pp.tune_gains(
+        robot, np.zeros(2), method="idapbc", seed=0, maxiter=10, samples=128, torque_limits=5.0
+    )
+    assert res.region.torque_limit is not None and res.region.torque_limit[0] == 5.0
+    assert any("torque limit binds" in n for n in res.notes)
+    assert res.peak_torque is not None and res.peak_torque[0] <= 5.0 * (1 + 1e-6)
+    assert pp.check_idapbc(robot, np.zeros(2), inertia=res.controller.inertia).holds
+
+
+def test_tune_unknown_method() -> None:
+    with pytest.raises(pp.ConfigurationError, match="pidpbc.*idapbc"):
+        pp.tune_gains(pp.load_model("cart_pole"), np.zeros(2), method="lqr")
+
+
+def test_tune_idapbc_outside_setting() -> None:
+    """Two unactuated coordinates: the IDA-PBC's failed condition named."""
+    with pytest.raises(pp.IdaPbcError, match="unactuated"):
+        pp.tune_gains(pp.load_model("spherical_pendulum_puck"), np.zeros(4), method="idapbc")

@@ -56,6 +56,7 @@ from .region import (
     region_of_attraction,
     torque_limit,
 )
+from .tune_ida import IdaTuningResult, tune_idapbc
 
 if TYPE_CHECKING:
     from ..assumptions import AssumptionReport
@@ -91,6 +92,8 @@ _OBJECTIVES = ("decay", "region")
 _MIX_TERMS = ("decay", "region", "torque")
 #: Objective evaluations of the second stage of a mixed objective (one nominal run each).
 MIX_EVALUATIONS = 40
+#: The methods of :func:`tune_gains`.
+METHODS = ("pidpbc", "idapbc")
 
 
 # ---------------------------------------------------------------------------- nominal run
@@ -1228,7 +1231,8 @@ def tune_gains(
     mix_evaluations: int = MIX_EVALUATIONS,
     q_star_guess: ArrayLike | None = None,
     torque_limits: TorqueLimitsLike = "urdf",
-) -> TuningResult:
+    method: str = "pidpbc",
+) -> TuningResult | IdaTuningResult:
     """Gains of the PID-PBC that satisfy A5, A7 (and Lemma 1 where possible) on a domain,
     maximising the decay rate of the linearised closed loop or the certified region.
 
@@ -1321,6 +1325,10 @@ def tune_gains(
         q_star_guess: with ``q_star="nearest"``: where to look (n,) (default q = 0).
         torque_limits: ``"urdf"``, ``None`` or bounds b > 0 (a number or (m,), ``inf``:
             none on that coordinate) [N] or [N m] (above).
+        method: ``"pidpbc"`` (this function) or ``"idapbc"``: the free parameters of an
+            :class:`~pidpbc_pin.IDAPBC` (:mod:`pidpbc_pin.analysis.tune_ida`; it uses
+            ``domain``, ``samples``, ``seed``, ``maxiter``, ``popsize``, ``torque_limits``
+            and returns an :class:`~pidpbc_pin.analysis.tune_ida.IdaTuningResult`).
 
     Returns:
         A :class:`TuningResult`: gains, controller, decay rate, GainReport, domain (and how
@@ -1336,6 +1344,13 @@ def tune_gains(
             a torque limit no gains keep anywhere on the domain).
         ConfigurationError: bad arguments.
     """
+    if method not in METHODS:
+        raise ConfigurationError(f"method must be one of {METHODS}, got {method!r:.60}")
+    if method == "idapbc":
+        return tune_idapbc(
+            robot, q_star, domain, samples, validation.seed(seed), maxiter=maxiter,
+            popsize=popsize, torque_limits=torque_limits,
+        )  # fmt: skip
     t0 = time.perf_counter()
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")

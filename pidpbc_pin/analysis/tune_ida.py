@@ -1,0 +1,313 @@
+"""``tune_gains(..., method="idapbc")``: the free parameters of an IDA-PBC, searched.
+
+The design of :class:`~pidpbc_pin.IDAPBC` has three free parameters once the family of
+:func:`~pidpbc_pin.ida.matching.default_inertia` is fixed: the scale κ of M_d*'s first
+column (:math:`c_1 = \\kappa\\, m_{11}(q^\\star)`), the potential gain
+:math:`P = \\rho\\,|V_p''(q_r^\\star)|\\, I_{n-1}` and the damping
+:math:`K_v = \\nu\\, \\lambda_{max}(M_d^\\star) (|\\partial_r\\partial_1 V| / m_{11})^{1/2} I_m`
+(the scalings of :func:`~pidpbc_pin.ida.matching.default_design`). The search:
+
+1. **decay**: a seeded ``scipy.optimize.differential_evolution`` over
+   :math:`(\\log_{10}\\kappa, \\log_{10}\\rho, \\log_{10}\\nu)` in :data:`LOG_BOUNDS`
+   maximising :math:`-\\max\\mathrm{Re}\\,\\lambda` of the closed-form linearisation
+   (:func:`~pidpbc_pin.ida.matching.linear_closed_loop`); the untuned default is a
+   candidate too, so the result never decays slower than it (on the closed form). Then the
+   :class:`~pidpbc_pin.IDAPBC` is built (which checks every condition of the design on its
+   interval) and its certified region computed (:func:`region_of_attraction`);
+2. **torque limits**: when the limit binds (the region's level is set by a sampled state
+   whose torque reaches it), P and K_v are scaled down together by each factor of
+   :data:`TORQUE_SCALES`, and the design maximising decay rate x the share of the domain's
+   samples, at rest, in the torque-limited region is kept (the PID-PBC tuner's criterion).
+
+Deterministic for a given seed. The region's evidence is on samples, as
+:func:`region_of_attraction` says.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.optimize import differential_evolution
+
+from .. import validation
+from ..errors import IdaPbcError
+from ..ida import IDAPBC, IdaReport, check_idapbc
+from ..ida.matching import default_inertia, linear_closed_loop
+from ..reports import Result, domain_text
+from ..robot import Robot
+from ._types import DomainLike
+from .region import RegionEstimate, TorqueLimitsLike, region_of_attraction, torque_limit
+
+__all__ = ["LOG_BOUNDS", "TORQUE_SCALES", "IdaTuningResult", "tune_idapbc"]
+
+#: Bounds of (log10 κ, log10 ρ, log10 ν) of the search (module docstring).
+LOG_BOUNDS = ((-2.0, 0.0), (-2.0, 1.0), (-3.0, 3.0))
+#: Factors on P and K_v tried when a torque limit binds.
+TORQUE_SCALES = (1.0, 0.5, 0.25, 0.1, 0.05, 0.02, 0.01)
+
+
+@dataclass(frozen=True, repr=False)
+class IdaTuningResult(Result):
+    """Result of ``tune_gains(robot, q_star, method="idapbc")``.
+
+    Attributes:
+        controller: the tuned :class:`~pidpbc_pin.IDAPBC`.
+        decay_rate: :math:`-\\max\\mathrm{Re}\\,\\lambda` over ``controller.poles()`` [1/s].
+        poles: those poles [1/s].
+        default_decay_rate: the same for the untuned ``IDAPBC(robot, q_star)`` [1/s].
+        report: :func:`~pidpbc_pin.check_idapbc` with the tuned M_d* (an IdaReport).
+        region: the certified region (:func:`region_of_attraction`, the torque limit's).
+        objective: what was maximised; value: its value.
+        kappa, rho, nu: the scales of M_d*'s first column, P and K_v (module docstring).
+        samples, seed: of the region's evidence; evaluations: closed-form evaluations.
+        notes: remarks (a binding torque limit, the default kept).
+        wall_time: tuning time [s].
+        torque_limit: the bound (m,) honoured [N]/[N m] or ``None``; peak_torque: the
+            region's peak |tau| (m,) [N]/[N m].
+    """
+
+    _css = "pidpbc-tuning"
+
+    controller: IDAPBC
+    decay_rate: float
+    poles: np.ndarray
+    default_decay_rate: float
+    report: IdaReport
+    region: RegionEstimate
+    objective: str
+    value: float
+    kappa: float
+    rho: float
+    nu: float
+    samples: int
+    seed: int
+    notes: tuple[str, ...]
+    evaluations: int
+    wall_time: float
+    torque_limit: np.ndarray | None = None
+    peak_torque: np.ndarray | None = None
+
+    @property
+    def robot_name(self) -> str:
+        """The robot's name."""
+        return str(self.controller.robot.name)
+
+    @property
+    def coordinate_names(self) -> tuple[str, ...]:
+        """The coordinate order q = (q_u, q_a)."""
+        return tuple(self.controller.robot.coordinate_names)
+
+    @property
+    def domain(self) -> tuple[np.ndarray, np.ndarray]:
+        """The region's box (q_r cut to the design's interval)."""
+        return self.region.domain
+
+    def _title(self) -> str:
+        return f"Tuned IDA-PBC for {self.robot_name!r} at q* = " + np.array2string(
+            self.controller.q_star, precision=4, separator=", "
+        )
+
+    def _lines(self) -> list[str]:
+        c = self.controller
+        return [
+            f"  M_d*         kappa = {self.kappa:.4g} (first column scale), "
+            f"M_d* = {np.array2string(c.inertia, precision=4, separator=', ')}",
+            f"  P, K_v       {np.array2string(c.potential_gain, precision=4, separator=', ')}, "
+            f"{np.array2string(c.K_v, precision=4, separator=', ')}",
+            f"  decay rate   {self.decay_rate:.4g} 1/s (-max Re of the closed-loop poles; "
+            f"untuned default {self.default_decay_rate:.4g} 1/s)",
+            f"  conditions   {'hold' if self.report.holds else 'FAIL'} (check_idapbc), q_r = "
+            f"{c.robot.coordinate_names[c.r]} in [{c.interval[0]:.4g}, {c.interval[1]:.4g}]",
+            f"  region       level {self.region.level:.4g} of H_d, bound by "
+            f"{self.region.binding}, {self.region.fraction:.1%} of the samples of "
+            f"{domain_text(self.coordinate_names, self.domain)}",
+            f"  objective    {self.objective} = {self.value:.4g}; {self.evaluations} "
+            f"evaluations, {self.wall_time:.1f} s",
+            *(f"  note         {n}" for n in self.notes),
+        ]
+
+    def _repr_items(self) -> list[str]:
+        return [repr(self.robot_name), f"decay_rate={self.decay_rate:.4g}", "method='idapbc'"]
+
+    def _content(self) -> dict[str, object]:
+        c = self.controller
+        return {
+            "method": "idapbc",
+            "inertia": c.inertia,
+            "potential_gain": c.potential_gain,
+            "damping": c.K_v,
+            "kappa": self.kappa,
+            "rho": self.rho,
+            "nu": self.nu,
+            "decay_rate": self.decay_rate,
+            "default_decay_rate": self.default_decay_rate,
+            "poles_real": self.poles.real,
+            "poles_imag": self.poles.imag,
+            "holds": self.report.holds,
+            "interval": list(c.interval),
+            "region_level": self.region.level,
+            "region_binding": self.region.binding,
+            "region_fraction": self.region.fraction,
+            "objective": self.objective,
+            "value": self.value,
+            "samples": self.samples,
+            "seed": self.seed,
+            "notes": list(self.notes),
+            "evaluations": self.evaluations,
+            "wall_time": self.wall_time,
+            "torque_limit": self.torque_limit,
+            "peak_torque": self.peak_torque,
+        }
+
+
+class _Closed:
+    """The closed-form decay rate of a design (κ, ρ, ν) at q*."""
+
+    def __init__(self, robot: Robot, q_star: np.ndarray, r: int) -> None:
+        self.robot, self.q_star, self.r = robot, q_star, r
+        self.M = robot.mass_matrix(q_star)
+        self.h = float(robot.potential_hessian(q_star)[0, r])
+        self.rate0 = float(np.sqrt(abs(self.h) / self.M[0, 0]))
+        self.evaluations = 0
+
+    def design(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(M_d*, P, K_v) of x = (log10 κ, log10 ρ, log10 ν)."""
+        kappa, rho, nu = 10.0 ** np.asarray(x, dtype=float)
+        n, m = self.robot.n, self.robot.m
+        Md = default_inertia(self.robot, self.q_star, self.r, float(kappa))
+        vpp = self.h / np.linalg.solve(self.M, Md[:, 0])[self.r]
+        P = rho * abs(vpp) * np.eye(n - 1)
+        Kv = nu * float(np.linalg.eigvalsh(Md)[-1]) * self.rate0 * np.eye(m)
+        return Md, P, Kv
+
+    def scales(self, Md: np.ndarray, P: np.ndarray, Kv: np.ndarray) -> tuple[float, float, float]:
+        """(κ, ρ, ν) of a design of this family (P, K_v read off their (1, 1) entries)."""
+        vpp = self.h / np.linalg.solve(self.M, Md[:, 0])[self.r]
+        scale = float(np.linalg.eigvalsh(Md)[-1]) * self.rate0
+        return float(Md[0, 0] / self.M[0, 0]), float(P[0, 0] / abs(vpp)), float(Kv[0, 0] / scale)
+
+    def decay(self, Md: np.ndarray, P: np.ndarray, Kv: np.ndarray) -> float:
+        self.evaluations += 1
+        vpp = self.h / np.linalg.solve(self.M, Md[:, 0])[self.r]
+        A = linear_closed_loop(self.M, Md, self.r, vpp, P, Kv)
+        return -float(np.linalg.eigvals(A).real.max())
+
+    def cost(self, x: np.ndarray) -> float:
+        try:
+            return -self.decay(*self.design(x))
+        except (IdaPbcError, np.linalg.LinAlgError):
+            return np.inf
+
+
+def _decay(ctrl: IDAPBC) -> tuple[float, np.ndarray]:
+    poles = ctrl.poles()
+    return -float(poles.real.max()), poles
+
+
+def tune_idapbc(
+    robot: Robot,
+    q_star: ArrayLike,
+    domain: DomainLike = None,
+    samples: int = 256,
+    seed: int = 0,
+    *,
+    maxiter: int = 30,
+    popsize: int = 8,
+    torque_limits: TorqueLimitsLike = "urdf",
+) -> IdaTuningResult:
+    """The IDA-PBC's (κ, ρ, ν) for the fastest decay within its conditions (module
+    docstring), honouring ``torque_limits`` as :func:`region_of_attraction` does.
+
+    Args:
+        robot: a :class:`~pidpbc_pin.Robot` where :func:`~pidpbc_pin.check_idapbc` holds.
+        q_star: the equilibrium (n,).
+        domain: the configuration box of the region (default: the robot's, centred on q*).
+        samples, seed: the region's seeded samples; ``seed`` also seeds the search.
+        maxiter, popsize: differential evolution's budget.
+        torque_limits: ``"urdf"``, ``None`` or bounds b > 0 [N] or [N m].
+
+    Raises:
+        IdaPbcError: the IDA-PBC conditions fail at q* (the failing condition named).
+    """
+    t0 = time.perf_counter()
+    samples, seed = validation.samples(samples), validation.seed(seed)
+    q = np.array(robot.check_vector(q_star), dtype=float)
+    rep = check_idapbc(robot, q)
+    bad = rep.failed()
+    if bad:
+        raise IdaPbcError(bad[0].name, bad[0].message)
+    default = IDAPBC(robot, q)
+    closed = _Closed(robot, q, default.r)
+    limit = torque_limit(robot, torque_limits)
+    res = differential_evolution(
+        closed.cost,
+        LOG_BOUNDS,
+        seed=seed,
+        maxiter=int(maxiter),
+        popsize=int(popsize),
+        init="latinhypercube",
+        polish=True,
+        tol=1e-8,
+    )
+    x = np.clip(np.asarray(res.x, dtype=float), *np.array(LOG_BOUNDS).T)
+    notes: list[str] = []
+    base = closed.decay(default.inertia, default.potential_gain, default.K_v)
+    candidates: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    if -closed.cost(x) >= base:
+        candidates.append(closed.design(x))
+    else:
+        notes.append("the search found no faster design than the default: the default kept")
+    candidates.append((default.inertia, default.potential_gain, default.K_v))
+    ctrl: IDAPBC | None = None
+    for Md, P, Kv in candidates:
+        try:
+            ctrl = IDAPBC(robot, q, Md, P, Kv)
+            break
+        except IdaPbcError as exc:
+            notes.append(f"the fastest design fails {exc.condition}: the default kept")
+    assert ctrl is not None
+    region = region_of_attraction(ctrl, domain, samples, seed, torque_limits=torque_limits)
+    decay, poles = _decay(ctrl)
+    objective, value = "decay", decay
+    if limit is not None and region.binding == "torque":
+        best = (decay * region.fraction, ctrl, region, 1.0)
+        for f in TORQUE_SCALES[1:]:
+            try:
+                c = IDAPBC(robot, q, ctrl.inertia, f * ctrl.potential_gain, f * ctrl.K_v)
+            except IdaPbcError:
+                continue
+            reg = region_of_attraction(c, domain, samples, seed, torque_limits=torque_limits)
+            score = _decay(c)[0] * reg.fraction
+            if score > best[0]:
+                best = (score, c, reg, f)
+        _, ctrl, region, f = best
+        decay, poles = _decay(ctrl)
+        objective, value = "decay x torque-limited region", best[0]
+        notes.append(
+            f"the torque limit binds: P and K_v scaled by {f:g} (of {TORQUE_SCALES}) for the "
+            "largest decay rate x share of the samples in the torque-limited region"
+        )
+    kappa, rho, nu = closed.scales(ctrl.inertia, ctrl.potential_gain, ctrl.K_v)
+    return IdaTuningResult(
+        controller=ctrl,
+        decay_rate=decay,
+        poles=poles,
+        default_decay_rate=_decay(default)[0],
+        report=check_idapbc(robot, q, ctrl.inertia),
+        region=region,
+        objective=objective,
+        value=float(value),
+        kappa=kappa,
+        rho=rho,
+        nu=nu,
+        samples=samples,
+        seed=seed,
+        notes=tuple(notes),
+        evaluations=closed.evaluations,
+        wall_time=time.perf_counter() - t0,
+        torque_limit=region.torque_limit,
+        peak_torque=region.peak_torque,
+    )
