@@ -59,6 +59,7 @@ from ._files import atomic_path
 from .analysis import tuning
 from .analysis.actuations import find_actuations
 from .analysis.equilibria import equilibria, nearest_equilibrium
+from .analysis.tune_ida import IdaTuningResult
 from .assumptions import check_assumptions
 from .controller import PIDPBC, Gains
 from .errors import (
@@ -70,6 +71,8 @@ from .errors import (
     full_precision,
 )
 from .errors import UsageError as _Usage
+from .ida import IDAPBC
+from .ida.verdict import ida_verdict
 from .reports import jsonable
 from .robot import Robot
 from .scenarios import SEC_6_2
@@ -450,10 +453,16 @@ def _cmd_check(args: argparse.Namespace) -> int:
         raise _Usage("--max-actuated goes with --all-actuations")
     robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     report = check_assumptions(robot, samples=args.samples, seed=args.seed, tolerance=args.tol)
+    ida, line = ida_verdict(robot, samples=args.samples, seed=args.seed)
     if args.json:
-        print(json.dumps(report.to_dict(), indent=2))
+        out = report.to_dict()
+        out["idapbc"] = {"holds": ida is not None and ida.holds, "verdict": line}
+        print(json.dumps(jsonable(out), indent=2))
     else:
         print(report)
+        print(f"IDA-PBC (total energy shaping, at q = 0): {line}")
+        if ida is not None and ida.holds and not report.in_class:
+            print("  its path: pidpbc tune/simulate ... --method idapbc")
     return EXIT_OK if report.in_class else EXIT_NOT_IN_CLASS
 
 
@@ -507,6 +516,8 @@ def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]]
 def _cmd_tune(args: argparse.Namespace) -> int:
     robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     q_star = _resolved_q_star(args, robot)
+    if args.method == "idapbc":
+        return _tune_idapbc(args, robot, q_star)
     try:
         res = tuning.tune_gains(
             robot,
@@ -522,6 +533,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     except GainError as exc:
         print(f"pidpbc: no gains: {exc}", file=sys.stderr)
         return EXIT_NOT_IN_CLASS
+    assert not isinstance(res, IdaTuningResult)  # method "pidpbc"
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
         return EXIT_OK
@@ -542,8 +554,65 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _ida_tuned(
+    args: argparse.Namespace, robot: Robot, q_star: np.ndarray
+) -> IdaTuningResult | None:
+    """check -> tune of ``--method idapbc``; None (the failed condition on stderr) when
+    the IDA-PBC conditions fail at q*."""
+    if args.no_cancel:
+        raise _Usage("--no-cancel is a PID-PBC option (Prop. 4): drop it with --method idapbc")
+    rep, line = ida_verdict(robot, q_star, samples=64, seed=0)
+    if rep is None or not rep.holds:
+        print(f"pidpbc: IDA-PBC does not apply at q*: {line}", file=sys.stderr)
+        return None
+    res = tuning.tune_gains(
+        robot,
+        q_star,
+        domain=_parse_domain(getattr(args, "domain", None)),
+        samples=getattr(args, "samples", DEFAULT_SAMPLES),
+        seed=args.seed,
+        maxiter=getattr(args, "maxiter", DEFAULT_MAXITER),
+        method="idapbc",
+    )
+    assert isinstance(res, IdaTuningResult)
+    return res
+
+
+def _tune_idapbc(args: argparse.Namespace, robot: Robot, q_star: np.ndarray) -> int:
+    """``pidpbc tune --method idapbc``: the IDA-PBC's free parameters (check -> tune)."""
+    if args.objective != "decay":
+        raise _Usage("--objective region goes with --method pidpbc (IDA-PBC: decay)")
+    res = _ida_tuned(args, robot, q_star)
+    if res is None:
+        return EXIT_NOT_IN_CLASS
+    if args.json:
+        print(json.dumps(res.to_dict(), indent=2))
+        return EXIT_OK
+    print(res)
+    print()
+    print(f"simulate it: pidpbc simulate ... --method idapbc --seed {res.seed}")
+    return EXIT_OK
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
+    if args.method == "idapbc":
+        if args.gains is not None or args.filtered:
+            raise _Usage(
+                "--gains and --filtered are PID-PBC options: drop them with --method idapbc"
+            )
+        res = _ida_tuned(args, robot, _resolved_q_star(args, robot))
+        if res is None:
+            return EXIT_NOT_IN_CLASS
+        print(
+            f"{robot.name}: IDA-PBC tuned (seed {res.seed}): decay rate {res.decay_rate:.4g} "
+            f"1/s, q_r = {robot.coordinate_names[res.controller.r]} in "
+            f"[{res.controller.interval[0]:.4g}, {res.controller.interval[1]:.4g}]",
+            file=sys.stderr if args.json else None,
+        )
+        return _run_and_write(args, robot, res.controller, res.controller.q_star)
+    if args.gains is None:
+        raise _Usage("--gains is required (or --method idapbc, which tunes its own)")
     gains = _parse_gains(args.gains)
     out = _output_dir(args.out)
     q_star, guess = _q_star(args.q_star, robot, args.near)
@@ -570,7 +639,25 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if isinstance(q_star, str):
         print(f"{robot.name}: {ctrl.equilibrium_note}", file=sys.stderr if args.json else None)
-    q0 = ctrl.q_star.copy() if q0_given is None else q0_given
+    return _run_and_write(args, robot, ctrl, ctrl.q_star, q0_given, v0, out)
+
+
+def _run_and_write(
+    args: argparse.Namespace,
+    robot: Robot,
+    ctrl: PIDPBC | IDAPBC,
+    q_star: np.ndarray,
+    q0_given: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    out: Path | None = None,
+) -> int:
+    """The run of ``pidpbc simulate`` from --q0, --v0, its files and its summary."""
+    if out is None:
+        out = _output_dir(args.out)
+        q0_given = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
+        v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
+    assert v0 is not None
+    q0 = np.array(q_star) if q0_given is None else q0_given
     setpoints = []
     for spec in args.setpoint or []:
         t_s, *rest = spec
@@ -753,6 +840,12 @@ _SHARED: dict[str, dict[str, Any]] = {
         "help": "relative tolerance on grad V_u(q_u*) = 0 (default "
         f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
     },
+    "--method": {
+        "choices": tuning.METHODS,
+        "default": tuning.METHODS[0],
+        "help": "pidpbc (default) or idapbc: total energy shaping (pp.IDAPBC) for one "
+        "unactuated coordinate, its free parameters tuned (seeded)",
+    },
     "--no-cancel": {"action": "store_true", "help": "do not cancel V_a (Prop. 4; needs A8)"},
     "--inertia-check": {
         "choices": INERTIA_CHECKS,
@@ -855,6 +948,7 @@ def _add_tune(sub: Any) -> None:
         help="maximise the decay rate (default) or the certified region",
     )
     _shared(t, "--no-cancel")
+    _shared(t, "--method")
     _shared(t, "--samples")
     _shared(t, "--seed", help=f"seed of the samples and search ({DEFAULT_SEED})")
     t.add_argument(
@@ -885,9 +979,9 @@ def _add_simulate(sub: Any) -> None:
     _shared(s, "--actuated")
     s.add_argument(
         "--gains",
-        required=True,
         help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. (ke, ka, ku required; KP and KI "
-        "default to 1, KD to 0; 'pidpbc tune' prints such a line)",
+        "default to 1, KD to 0; 'pidpbc tune' prints such a line); required with "
+        "--method pidpbc",
     )
     _shared(s, "--q-star")
     _shared(s, "--near")
@@ -934,6 +1028,9 @@ def _add_simulate(sub: Any) -> None:
         help="print a JSON summary on stdout (status, converged, final error, settling "
         "time, files written) instead of the text",
     )
+    _shared(s, "--method", help="pidpbc (default, with --gains) or idapbc: check -> tune "
+            "(seeded, --seed) -> simulate an IDA-PBC (pp.IDAPBC)")  # fmt: skip
+    _shared(s, "--seed", help=f"with --method idapbc: seed of its tuning ({DEFAULT_SEED})")
     for key in ("-v", "-q", "--inertia-check"):
         _shared(s, key)
     s.set_defaults(func=_cmd_simulate)
