@@ -572,6 +572,7 @@ def _ida_tuned(
         samples=getattr(args, "samples", DEFAULT_SAMPLES),
         seed=args.seed,
         maxiter=getattr(args, "maxiter", DEFAULT_MAXITER),
+        objective=getattr(args, "objective", "region"),
         method="idapbc",
     )
     assert isinstance(res, IdaTuningResult)
@@ -580,8 +581,6 @@ def _ida_tuned(
 
 def _tune_idapbc(args: argparse.Namespace, robot: Robot, q_star: np.ndarray) -> int:
     """``pidpbc tune --method idapbc``: the IDA-PBC's free parameters (check -> tune)."""
-    if args.objective != "decay":
-        raise _Usage("--objective region goes with --method pidpbc (IDA-PBC: decay)")
     res = _ida_tuned(args, robot, q_star)
     if res is None:
         return EXIT_NOT_IN_CLASS
@@ -590,7 +589,10 @@ def _tune_idapbc(args: argparse.Namespace, robot: Robot, q_star: np.ndarray) -> 
         return EXIT_OK
     print(res)
     print()
-    print(f"simulate it: pidpbc simulate ... --method idapbc --seed {res.seed}")
+    print(
+        f"simulate: pidpbc simulate ... --method idapbc --seed {res.seed} (it tunes with the "
+        "objective region)"
+    )
     return EXIT_OK
 
 
@@ -612,7 +614,10 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         )
         return _run_and_write(args, robot, res.controller, res.controller.q_star)
     if args.gains is None:
-        raise _Usage("--gains is required (or --method idapbc, which tunes its own)")
+        raise _Usage(
+            "the following arguments are required: --gains (or --method idapbc, which tunes "
+            "its own)"
+        )
     gains = _parse_gains(args.gains)
     out = _output_dir(args.out)
     q_star, guess = _q_star(args.q_star, robot, args.near)

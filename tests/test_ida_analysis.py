@@ -8,10 +8,15 @@ evaluated at sampled states.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import pidpbc_pin as pp
+from pidpbc_pin import cli
+from pidpbc_pin.models import urdf_path
 
 ROBOTS = ("cart_pole", "cart_pendulum_incline", "inertia_wheel_pendulum")
 T_FINAL = {"cart_pole": 15.0, "cart_pendulum_incline": 15.0, "inertia_wheel_pendulum": 5.0}
@@ -150,6 +155,24 @@ def test_tune_idapbc_torque_limit() -> None:
     assert pp.check_idapbc(robot, np.zeros(2), inertia=res.controller.inertia).holds
 
 
+def test_tune_idapbc_region_objective() -> None:
+    """objective "region": decay x region share, at least the untuned default's score on the
+    same samples (the default is a candidate), and the value is that product."""
+    robot = pp.load_model("cart_pole")
+    res = pp.tune_gains(
+        robot, np.zeros(2), method="idapbc", objective="region", seed=0, maxiter=10,
+        samples=128, torque_limits=None,
+    )  # fmt: skip
+    assert res.objective == "region"
+    assert res.value == pytest.approx(res.decay_rate * res.region.fraction, rel=1e-12)
+    default = pp.IDAPBC(robot, np.zeros(2))
+    reg = pp.region_of_attraction(default, samples=128, seed=0, torque_limits=None)
+    assert res.value >= -float(default.poles().real.max()) * reg.fraction * (1 - 1e-9)
+    assert res.report.holds
+    with pytest.raises(pp.ConfigurationError, match="objective"):
+        pp.tune_gains(robot, np.zeros(2), method="idapbc", objective="speed")
+
+
 def test_tune_unknown_method() -> None:
     with pytest.raises(pp.ConfigurationError, match="pidpbc.*idapbc"):
         pp.tune_gains(pp.load_model("cart_pole"), np.zeros(2), method="lqr")
@@ -159,3 +182,72 @@ def test_tune_idapbc_outside_setting() -> None:
     """Two unactuated coordinates: the IDA-PBC's failed condition named."""
     with pytest.raises(pp.IdaPbcError, match="unactuated"):
         pp.tune_gains(pp.load_model("spherical_pendulum_puck"), np.zeros(4), method="idapbc")
+
+
+# ------------------------------------------------------------------ item 5: check, CLI
+ARM = (Path(__file__).parent / "data" / "acrobot.urdf").read_text()
+
+
+def _main(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    code = cli.main(list(args))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_find_actuations_ida_column() -> None:
+    """Each choice carries the IDA-PBC verdict: the cart-pole with the cart actuated holds
+    (q_r = pole), with the pole actuated it fails a named condition; the two-link arm of
+    Spong fails the potential condition for both choices (as check_idapbc says)."""
+    table = pp.find_actuations("cart_pole")
+    by = {c.actuated: c for c in table}
+    assert by[("cart",)].idapbc == "holds (q_r = pole)"
+    bad = by[("pole",)].idapbc
+    assert bad.startswith("fails ")
+    name = bad.removeprefix("fails ").partition(":")[0]
+    robot = pp.Robot.from_urdf(urdf_path("cart_pole").read_text(), ["pole"])
+    assert [r.name for r in pp.check_idapbc(robot).failed()][0] == name
+    text = str(table)
+    assert "IDA-PBC" in text and "holds (q_r = pole)" in text
+    assert table.to_dict()["choices"][0]["idapbc"] == "holds (q_r = pole)"
+    arm = pp.find_actuations(ARM)
+    assert all(c.idapbc.startswith("fails potential on q_r") for c in arm)
+
+
+def test_cli_check_says_ida(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _main(capsys, "check", "cart_pole")
+    assert code == cli.EXIT_OK
+    assert "IDA-PBC (total energy shaping, at q = 0): holds (q_r = pole)" in out
+    code, out, _ = _main(capsys, "check", "spherical_pendulum_puck", "--json")
+    verdict = json.loads(out)["idapbc"]
+    assert verdict["holds"] is False and verdict["verdict"].startswith("fails degree one")
+
+
+def test_cli_tune_and_simulate_idapbc(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """tune --method idapbc prints the tuned IDA-PBC; simulate --method idapbc runs check ->
+    tune -> simulate and converges (exit 0); the PID-PBC options are refused with it."""
+    base = ("inertia_wheel_pendulum", "--q-star", "0", "0")
+    code, out, _ = _main(capsys, "tune", *base, "--method", "idapbc", "--maxiter", "5")
+    assert code == cli.EXIT_OK and "Tuned IDA-PBC" in out and "--method idapbc" in out
+    code, out, err = _main(
+        capsys, "simulate", *base, "--method", "idapbc", "--q0", "0.1", "0",
+        "--t-final", "5", "--out", str(tmp_path), "-q", "--json",
+    )  # fmt: skip
+    assert code == cli.EXIT_OK, err
+    summary = json.loads(out)
+    assert summary["converged"] is True and "IDA-PBC tuned" in err
+    code, _, err = _main(
+        capsys, "simulate", *base, "--method", "idapbc", "--gains", "ke=1,ka=1,ku=1",
+        "--out", str(tmp_path),
+    )  # fmt: skip
+    assert code == cli.EXIT_BAD_INPUT and "--gains" in err
+    code, _, err = _main(capsys, "simulate", *base, "--out", str(tmp_path))
+    assert code == cli.EXIT_BAD_INPUT and "required: --gains" in err
+
+
+def test_cli_idapbc_outside_setting(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    code, _, err = _main(
+        capsys, "tune", "spherical_pendulum_puck", "--q-star", "0", "0", "0", "0",
+        "--method", "idapbc",
+    )  # fmt: skip
+    assert code == cli.EXIT_NOT_IN_CLASS and "IDA-PBC does not apply" in err
+    assert "degree one" in err

@@ -20,6 +20,7 @@ import numpy as np
 from .. import validation
 from ..assumptions import IN_CLASS, check_assumptions
 from ..errors import ActuationError, ConfigurationError, PidPbcError
+from ..ida.verdict import ida_verdict
 from ..models import bundled_models, load_model
 from ..reports import Result, Table, jsonable
 from ..robot import Robot
@@ -51,6 +52,9 @@ class ActuationChoice:
         message: the checker's message on ``first_failure`` (or on A8 and A9 when in class).
         report: the full :class:`~pidpbc_pin.AssumptionReport` (``None`` if the robot could
             not be built with this choice; ``message`` then says why).
+        idapbc: whether the IDA-PBC conditions hold at q = 0
+            (:func:`~pidpbc_pin.check_idapbc`): ``"holds (q_r = J)"`` or ``"fails
+            <condition>: <message>"`` (``"-"`` when the robot could not be built).
     """
 
     actuated: tuple[str, ...]
@@ -63,6 +67,7 @@ class ActuationChoice:
     worst_q: np.ndarray | None
     message: str
     report: AssumptionReport | None
+    idapbc: str = "-"
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable summary (without the full report; NaN written as ``None``)."""
@@ -77,6 +82,7 @@ class ActuationChoice:
                 "tolerance": self.tolerance,
                 "worst_q": self.worst_q,
                 "message": self.message,
+                "idapbc": self.idapbc,
             }
         )
 
@@ -159,14 +165,15 @@ class ActuationTable(Result):
         )
 
     def _table(self) -> Table:
-        head = ("actuated", "in class", "first failure", "details")
-        return Table(head, tuple(self._row(c) for c in self.choices), verdict=1)
+        head = ("actuated", "in class", "first failure", "details", "IDA-PBC")
+        rows = tuple((*self._row(c), c.idapbc.partition(": ")[0]) for c in self.choices)
+        return Table(head, rows, verdict=1)
 
     def _footer(self) -> list[str]:
         return [
             f"{len(self.choices)} subsets checked, {len(self.in_class)} in the class "
             f"(A1-A4, A6). Evidence on {self.samples} seeded samples (seed {self.seed}) per "
-            "choice; not a proof."
+            "choice; not a proof. IDA-PBC: pp.check_idapbc at q = 0."
         ]
 
     def _content(self) -> dict[str, object]:
@@ -248,11 +255,12 @@ def _choice(
             raise
         return ActuationChoice(actuated, (), False, (), None, nan, nan, None, str(exc), None)
     failed = tuple(r.name for r in report.failed())
+    ida = ida_verdict(robot, samples=samples, seed=seed)[1]
     first = next((report[a] for a in IN_CLASS if not report[a].holds), None)
     if first is None:
         msg = "; ".join(f"{a}: {report[a].message}" for a in ("A8", "A9"))
         return ActuationChoice(
-            actuated, robot.coordinate_names, True, failed, None, nan, nan, None, msg, report
+            actuated, robot.coordinate_names, True, failed, None, nan, nan, None, msg, report, ida
         )
     return ActuationChoice(
         actuated,
@@ -265,6 +273,7 @@ def _choice(
         first.worst_q,
         first.message,
         report,
+        ida,
     )
 
 

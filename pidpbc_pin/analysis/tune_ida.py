@@ -7,13 +7,17 @@ column (:math:`c_1 = \\kappa\\, m_{11}(q^\\star)`), the potential gain
 :math:`K_v = \\nu\\, \\lambda_{max}(M_d^\\star) (|\\partial_r\\partial_1 V| / m_{11})^{1/2} I_m`
 (the scalings of :func:`~pidpbc_pin.ida.matching.default_design`). The search:
 
-1. **decay**: a seeded ``scipy.optimize.differential_evolution`` over
+1. **objective** ``"decay"``: a seeded ``scipy.optimize.differential_evolution`` over
    :math:`(\\log_{10}\\kappa, \\log_{10}\\rho, \\log_{10}\\nu)` in :data:`LOG_BOUNDS`
    maximising :math:`-\\max\\mathrm{Re}\\,\\lambda` of the closed-form linearisation
-   (:func:`~pidpbc_pin.ida.matching.linear_closed_loop`); the untuned default is a
-   candidate too, so the result never decays slower than it (on the closed form). Then the
-   :class:`~pidpbc_pin.IDAPBC` is built (which checks every condition of the design on its
-   interval) and its certified region computed (:func:`region_of_attraction`);
+   (:func:`~pidpbc_pin.ida.matching.linear_closed_loop`). ``"region"``: the same search of
+   (ρ, ν) at each κ of :data:`KAPPAS` (a small κ decays fast but narrows the interval where
+   the design holds, and with it the region), each design scored by its decay rate x the
+   share of the domain's samples, at rest, in its certified region. Each design found, and
+   the untuned default (so the result never scores below it), is built as an
+   :class:`~pidpbc_pin.IDAPBC` (which checks every condition of the design on its
+   interval), its certified region computed (:func:`region_of_attraction`) and its decay
+   rate read off :meth:`IDAPBC.poles <pidpbc_pin.IDAPBC.poles>`; the best score is kept;
 2. **torque limits**: when the limit binds (the region's level is set by a sampled state
    whose torque reaches it), P and K_v are scaled down together by each factor of
    :data:`TORQUE_SCALES`, and the design maximising decay rate x the share of the domain's
@@ -33,7 +37,7 @@ from numpy.typing import ArrayLike
 from scipy.optimize import differential_evolution
 
 from .. import validation
-from ..errors import IdaPbcError
+from ..errors import ConfigurationError, IdaPbcError
 from ..ida import IDAPBC, IdaReport, check_idapbc
 from ..ida.matching import default_inertia, linear_closed_loop
 from ..reports import Result, domain_text
@@ -41,10 +45,15 @@ from ..robot import Robot
 from ._types import DomainLike
 from .region import RegionEstimate, TorqueLimitsLike, region_of_attraction, torque_limit
 
-__all__ = ["LOG_BOUNDS", "TORQUE_SCALES", "IdaTuningResult", "tune_idapbc"]
+__all__ = ["KAPPAS", "LOG_BOUNDS", "OBJECTIVES", "TORQUE_SCALES", "IdaTuningResult", "tune_idapbc"]
 
 #: Bounds of (log10 κ, log10 ρ, log10 ν) of the search (module docstring).
 LOG_BOUNDS = ((-2.0, 0.0), (-2.0, 1.0), (-3.0, 3.0))
+#: The objectives: the decay rate alone (default), or ``"region"``: the decay rate x the share
+#: of the domain's samples, at rest, in the certified region.
+OBJECTIVES = ("decay", "region")
+#: The scales κ of the ``"region"`` search (one search of (ρ, ν) each).
+KAPPAS = tuple(float(k) for k in np.logspace(-2.0, 0.0, 5))
 #: Factors on P and K_v tried when a torque limit binds.
 TORQUE_SCALES = (1.0, 0.5, 0.25, 0.1, 0.05, 0.02, 0.01)
 
@@ -217,9 +226,11 @@ def tune_idapbc(
     maxiter: int = 30,
     popsize: int = 8,
     torque_limits: TorqueLimitsLike = "urdf",
+    objective: str = "decay",
 ) -> IdaTuningResult:
-    """The IDA-PBC's (κ, ρ, ν) for the fastest decay within its conditions (module
-    docstring), honouring ``torque_limits`` as :func:`region_of_attraction` does.
+    """The IDA-PBC's (κ, ρ, ν) for the fastest decay (or decay x region) within its
+    conditions (module docstring), honouring ``torque_limits`` as
+    :func:`region_of_attraction` does.
 
     Args:
         robot: a :class:`~pidpbc_pin.Robot` where :func:`~pidpbc_pin.check_idapbc` holds.
@@ -228,12 +239,16 @@ def tune_idapbc(
         samples, seed: the region's seeded samples; ``seed`` also seeds the search.
         maxiter, popsize: differential evolution's budget.
         torque_limits: ``"urdf"``, ``None`` or bounds b > 0 [N] or [N m].
+        objective: ``"decay"`` or ``"region"`` (module docstring).
 
     Raises:
+        ConfigurationError: an unknown objective.
         IdaPbcError: the IDA-PBC conditions fail at q* (the failing condition named).
     """
     t0 = time.perf_counter()
     samples, seed = validation.samples(samples), validation.seed(seed)
+    if objective not in OBJECTIVES:
+        raise ConfigurationError(f"objective must be one of {OBJECTIVES}, got {objective!r:.60}")
     q = np.array(robot.check_vector(q_star), dtype=float)
     rep = check_idapbc(robot, q)
     bad = rep.failed()
@@ -242,38 +257,41 @@ def tune_idapbc(
     default = IDAPBC(robot, q)
     closed = _Closed(robot, q, default.r)
     limit = torque_limit(robot, torque_limits)
-    res = differential_evolution(
-        closed.cost,
-        LOG_BOUNDS,
-        seed=seed,
-        maxiter=int(maxiter),
-        popsize=int(popsize),
-        init="latinhypercube",
-        polish=True,
-        tol=1e-8,
-    )
-    x = np.clip(np.asarray(res.x, dtype=float), *np.array(LOG_BOUNDS).T)
+    bounds = np.array(LOG_BOUNDS)
     notes: list[str] = []
-    base = closed.decay(default.inertia, default.potential_gain, default.K_v)
-    candidates: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    if -closed.cost(x) >= base:
-        candidates.append(closed.design(x))
-    else:
-        notes.append("the search found no faster design than the default: the default kept")
-    candidates.append((default.inertia, default.potential_gain, default.K_v))
-    ctrl: IDAPBC | None = None
-    for Md, P, Kv in candidates:
+    designs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    for k in [None] if objective == "decay" else np.log10(KAPPAS):
+        free = slice(0, 3) if k is None else slice(1, 3)
+
+        def cost(y: np.ndarray, k: float | None = k) -> float:
+            return closed.cost(y if k is None else np.concatenate([[k], y]))
+
+        res = differential_evolution(
+            cost, bounds[free], seed=seed, maxiter=int(maxiter), popsize=int(popsize),
+            init="latinhypercube", polish=True, tol=1e-8,
+        )  # fmt: skip
+        y = np.clip(np.asarray(res.x, dtype=float), bounds[free, 0], bounds[free, 1])
+        designs.append(closed.design(y if k is None else np.concatenate([[k], y])))
+    designs.append((default.inertia, default.potential_gain, default.K_v))
+    best: tuple[float, IDAPBC, RegionEstimate] | None = None
+    for Md, P, Kv in designs:
         try:
-            ctrl = IDAPBC(robot, q, Md, P, Kv)
-            break
+            c = IDAPBC(robot, q, Md, P, Kv)
         except IdaPbcError as exc:
-            notes.append(f"the fastest design fails {exc.condition}: the default kept")
-    assert ctrl is not None
-    region = region_of_attraction(ctrl, domain, samples, seed, torque_limits=torque_limits)
+            notes.append(f"a searched design (kappa {Md[0, 0] / closed.M[0, 0]:.3g}) fails "
+                         f"{exc.condition}: left out")  # fmt: skip
+            continue
+        reg = region_of_attraction(c, domain, samples, seed, torque_limits=torque_limits)
+        score = _decay(c)[0] * (1.0 if objective == "decay" else reg.fraction)
+        if best is None or score > best[0]:
+            best = (score, c, reg)
+    assert best is not None  # the default design is built above
+    value, ctrl, region = best
+    if np.array_equal(ctrl.K_v, default.K_v) and np.array_equal(ctrl.inertia, default.inertia):
+        notes.append(f"the untuned default scores best on {objective}: kept")
     decay, poles = _decay(ctrl)
-    objective, value = "decay", decay
     if limit is not None and region.binding == "torque":
-        best = (decay * region.fraction, ctrl, region, 1.0)
+        top = (decay * region.fraction, ctrl, region, 1.0)
         for f in TORQUE_SCALES[1:]:
             try:
                 c = IDAPBC(robot, q, ctrl.inertia, f * ctrl.potential_gain, f * ctrl.K_v)
@@ -281,11 +299,11 @@ def tune_idapbc(
                 continue
             reg = region_of_attraction(c, domain, samples, seed, torque_limits=torque_limits)
             score = _decay(c)[0] * reg.fraction
-            if score > best[0]:
-                best = (score, c, reg, f)
-        _, ctrl, region, f = best
+            if score > top[0]:
+                top = (score, c, reg, f)
+        value, ctrl, region, f = top
         decay, poles = _decay(ctrl)
-        objective, value = "decay x torque-limited region", best[0]
+        objective = "decay x torque-limited region"
         notes.append(
             f"the torque limit binds: P and K_v scaled by {f:g} (of {TORQUE_SCALES}) for the "
             "largest decay rate x share of the samples in the torque-limited region"

@@ -1327,8 +1327,9 @@ def tune_gains(
             none on that coordinate) [N] or [N m] (above).
         method: ``"pidpbc"`` (this function) or ``"idapbc"``: the free parameters of an
             :class:`~pidpbc_pin.IDAPBC` (:mod:`pidpbc_pin.analysis.tune_ida`; it uses
-            ``domain``, ``samples``, ``seed``, ``maxiter``, ``popsize``, ``torque_limits``
-            and returns an :class:`~pidpbc_pin.analysis.tune_ida.IdaTuningResult`).
+            ``domain``, ``objective`` (``"decay"`` or ``"region"``: decay x region),
+            ``samples``, ``seed``, ``maxiter``, ``popsize``, ``torque_limits`` and returns
+            an :class:`~pidpbc_pin.analysis.tune_ida.IdaTuningResult`).
 
     Returns:
         A :class:`TuningResult`: gains, controller, decay rate, GainReport, domain (and how
@@ -1349,7 +1350,7 @@ def tune_gains(
     if method == "idapbc":
         return tune_idapbc(
             robot, q_star, domain, samples, validation.seed(seed), maxiter=maxiter,
-            popsize=popsize, torque_limits=torque_limits,
+            popsize=popsize, torque_limits=torque_limits, objective=str(objective),
         )  # fmt: skip
     t0 = time.perf_counter()
     if not isinstance(robot, Robot):
