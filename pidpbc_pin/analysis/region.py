@@ -375,7 +375,9 @@ class RegionEstimate(Result):
         binding: what stops c from growing: ``"A5"`` (det K(q_u) -> 0), ``"A7"`` (M_d loses
             definiteness), ``"domain"`` (the box's boundary), ``"dV/dt"`` (the LQR's
             Lyapunov derivative stops being negative), ``"torque"`` (a sampled state needs
-            more than the torque limit) or ``"equilibrium"`` (A7 fails at q*: empty region).
+            more than the torque limit), ``"equilibrium"`` (A7 fails at q*: empty region) or,
+            for an IDA-PBC, ``"interval"`` (an end of the interval of q_r where its design
+            holds).
         binding_q: the configuration (n,) where it binds (paper order).
         binding_state: the state (2 n,) where it binds (LQR), else ``None``.
         detail: the binding constraint in words, with numbers.
@@ -1224,5 +1226,5 @@ def region_of_attraction(
         return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
     raise ConfigurationError(
         f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "
-        "it takes a PIDPBC (H_d) or an LQR (x^T P x)"
+        "it takes a PIDPBC (H_d), an IDAPBC (its H_d) or an LQR (x^T P x)"
     )
