@@ -25,6 +25,11 @@ column (:math:`c_1 = \\kappa\\, m_{11}(q^\\star)`), the potential gain
 
 Deterministic for a given seed. The region's evidence is on samples, as
 :func:`region_of_attraction` says.
+
+**Cost** (bundled cart-pole, inclined cart-pendulum, inertia-wheel pendulum; 256 region
+samples, 2 shared cores): ``"decay"`` 2.5-3 s (one search, two designs built and certified),
+``"region"`` 5-6 s (five searches, six designs); a binding torque limit adds up to six more
+designs.
 """
 
 from __future__ import annotations
