@@ -906,7 +906,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _add_check(sub: Any) -> None:
     """``pidpbc check``: the class check A1-A4, A6, A8, A9 (or every actuation)."""
-    c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF")
+    c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF (and IDA-PBC's)")
     for key in ("urdf", "--actuated", "--samples", "--seed"):
         _shared(c, key)
     c.add_argument("--json", action="store_true", help="print the report as JSON")
@@ -935,7 +935,10 @@ def _add_check(sub: Any) -> None:
 
 def _add_tune(sub: Any) -> None:
     """``pidpbc tune``: gains meeting A5 and A7 on a domain, best decay rate or region."""
-    t = sub.add_parser("tune", help="tune PID-PBC gains (A5, A7 on a domain, max decay rate)")
+    t = sub.add_parser(
+        "tune",
+        help="tune PID-PBC gains (A5, A7 on a domain, max decay rate), or IDA-PBC's",
+    )
     for key in ("urdf", "--actuated", "--q-star", "--near"):
         _shared(t, key)
     t.add_argument(
@@ -972,7 +975,7 @@ def _add_simulate(sub: Any) -> None:
     """``pidpbc simulate``: the closed loop, written as data, plots and an HTML animation."""
     s = sub.add_parser(
         "simulate",
-        help="simulate the PID-PBC and write plots, HTML, data",
+        help="simulate the PID-PBC (or IDA-PBC) and write plots, HTML, data",
         epilog="exit status: 0 when the run converged: max |q - q*| <= "
         f"{_short(CONVERGENCE_Q_TOL)} [rad, m] and max |qdot| <= {_short(CONVERGENCE_V_TOL)} "
         f"[rad/s, m/s] over the last {SETTLE_FRACTION:.0%} of the last set point's stretch; "
