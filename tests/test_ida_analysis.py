@@ -251,3 +251,23 @@ def test_cli_idapbc_outside_setting(capsys: pytest.CaptureFixture[str], tmp_path
     )  # fmt: skip
     assert code == cli.EXIT_NOT_IN_CLASS and "IDA-PBC does not apply" in err
     assert "degree one" in err
+
+
+def test_furuta_outside_the_class_gets_the_ida_path(capsys: pytest.CaptureFixture[str]) -> None:
+    """The Furuta pendulum (tests/data/furuta.urdf, arm actuated) fails A3 of the PID-PBC
+    class; find_actuations and check say the IDA-PBC holds, and its path check -> tune ->
+    certify -> simulate converges from states of the tuned controller's region."""
+    urdf = Path(__file__).parent / "data" / "furuta.urdf"
+    by = {c.actuated: c for c in pp.find_actuations(urdf.read_text())}
+    assert not by[("arm",)].in_class and by[("arm",)].first_failure == "A3"
+    assert by[("arm",)].idapbc == "holds (q_r = pendulum)"
+    code, out, _ = _main(capsys, "check", str(urdf), "--actuated", "arm")
+    assert code == cli.EXIT_NOT_IN_CLASS
+    assert "holds (q_r = pendulum)" in out and "--method idapbc" in out
+    robot = pp.Robot.from_urdf(urdf.read_text(), actuated=["arm"])
+    res = pp.tune_gains(robot, np.zeros(2), method="idapbc", seed=0, maxiter=5, samples=128)
+    assert res.report.holds and res.decay_rate >= res.default_decay_rate * (1 - 1e-9)
+    qs, vs = res.region.sample(2, seed=3)
+    for q0, v0 in zip(qs, vs, strict=True):
+        traj = pp.simulate(res.controller, q0, v0, t_final=5.0, rtol=1e-9, atol=1e-11)
+        assert traj.converged, (q0, v0, traj.q[-1])
