@@ -45,7 +45,7 @@ from .. import validation
 from ..errors import ConfigurationError, IdaPbcError
 from ..ida import IDAPBC, IdaReport, check_idapbc
 from ..ida.matching import default_inertia, linear_closed_loop
-from ..reports import Result, domain_text
+from ..reports import Result, domain_text, evidence
 from ..robot import Robot
 from ._types import DomainLike
 from .region import RegionEstimate, TorqueLimitsLike, region_of_attraction, torque_limit
@@ -104,14 +104,12 @@ class IdaTuningResult(Result):
     torque_limit: np.ndarray | None = None
     peak_torque: np.ndarray | None = None
 
-    @property
-    def robot_name(self) -> str:
-        """The robot's name."""
+    # the shared keys of to_dict (the robot's name and coordinate order), read off the
+    # controller; undocumented here so that the API pages keep TuningResult's as the targets
+    def _robot_name(self) -> str:
         return str(self.controller.robot.name)
 
-    @property
-    def coordinate_names(self) -> tuple[str, ...]:
-        """The coordinate order q = (q_u, q_a)."""
+    def _coordinate_names(self) -> tuple[str, ...]:
         return tuple(self.controller.robot.coordinate_names)
 
     @property
@@ -120,7 +118,7 @@ class IdaTuningResult(Result):
         return self.region.domain
 
     def _title(self) -> str:
-        return f"Tuned IDA-PBC for {self.robot_name!r} at q* = " + np.array2string(
+        return f"Tuned IDA-PBC for {self._robot_name()!r} at q* = " + np.array2string(
             self.controller.q_star, precision=4, separator=", "
         )
 
@@ -137,18 +135,19 @@ class IdaTuningResult(Result):
             f"{c.robot.coordinate_names[c.r]} in [{c.interval[0]:.4g}, {c.interval[1]:.4g}]",
             f"  region       level {self.region.level:.4g} of H_d, bound by "
             f"{self.region.binding}, {self.region.fraction:.1%} of the samples of "
-            f"{domain_text(self.coordinate_names, self.domain)}",
+            f"{domain_text(self._coordinate_names(), self.domain)}",
             f"  objective    {self.objective} = {self.value:.4g}; {self.evaluations} "
             f"evaluations, {self.wall_time:.1f} s",
             *(f"  note         {n}" for n in self.notes),
         ]
 
     def _repr_items(self) -> list[str]:
-        return [repr(self.robot_name), f"decay_rate={self.decay_rate:.4g}", "method='idapbc'"]
+        return [repr(self._robot_name()), f"decay_rate={self.decay_rate:.4g}", "method='idapbc'"]
 
     def _content(self) -> dict[str, object]:
         c = self.controller
         return {
+            **evidence(self.samples, self.seed, self.domain),
             "method": "idapbc",
             "inertia": c.inertia,
             "potential_gain": c.potential_gain,
@@ -167,8 +166,6 @@ class IdaTuningResult(Result):
             "region_fraction": self.region.fraction,
             "objective": self.objective,
             "value": self.value,
-            "samples": self.samples,
-            "seed": self.seed,
             "notes": list(self.notes),
             "evaluations": self.evaluations,
             "wall_time": self.wall_time,
