@@ -50,11 +50,13 @@ from numpy.typing import ArrayLike
 from .. import _progress, law, validation
 from ..controller import PIDPBC, Gains
 from ..errors import ConfigurationError, PidPbcError
+from ..ida import IDAPBC
 from ..protocols import SeedLike
 from ..reports import Result, domain_text, evidence, evidence_text
 from ..robot import Robot
 from ..simulation import Controller
 from ._types import Box, DomainLike, fields_of
+from .region_ida import ida_region
 
 __all__ = [
     "MD_TOLERANCE",
@@ -358,7 +360,9 @@ class RegionEstimate(Result):
         binding: what stops c from growing: ``"A5"`` (det K(q_u) -> 0), ``"A7"`` (M_d loses
             definiteness), ``"domain"`` (the box's boundary), ``"dV/dt"`` (the LQR's
             Lyapunov derivative stops being negative), ``"torque"`` (a sampled state needs
-            more than the torque limit) or ``"equilibrium"`` (A7 fails at q*: empty region).
+            more than the torque limit), ``"equilibrium"`` (A7 fails at q*: empty region) or,
+            for an IDA-PBC, ``"interval"`` (an end of the interval of q_r where its design
+            holds).
         binding_q: the configuration (n,) where it binds (paper order).
         binding_state: the state (2 n,) where it binds (LQR), else ``None``.
         detail: the binding constraint in words, with numbers.
@@ -1028,6 +1032,8 @@ def region_of_attraction(
       form) lowered to the smallest V at seeded states of the ellipsoid where the nonlinear
       closed loop's :math:`\\dot V = 2 \\tilde x^\\top P f(x) \\ge 0` (two rounds of
       ``samples`` states, then SLSQP from the best); inside, V decreases strictly.
+    * **IDA-PBC** (:class:`~pidpbc_pin.IDAPBC`): the sub-level set of its H_d inside the
+      box with q_r cut to the design's interval (:mod:`pidpbc_pin.analysis.region_ida`).
     * **Torque limits** :math:`|\\tau_i| \\le b_i` (``torque_limits``): the level is further
       lowered to the smallest value of the Lyapunov function over sampled states whose
       torque exceeds the limit, so that on the samples the torque stays within it in the
@@ -1083,6 +1089,8 @@ def region_of_attraction(
     box = validation.domain(robot, domain, centre=q_star)
     validation.require_inside(robot, q_star, box, "the equilibrium q*")
     limit = torque_limit(robot, torque_limits)
+    if isinstance(ctrl, IDAPBC):  # its H_d: pidpbc_pin.analysis.region_ida
+        return RegionEstimate(**ida_region(ctrl, box, samples, seed, bool(refine), limit))
     if isinstance(ctrl, PIDPBC):
         if ctrl.derivative != "exact":
             raise ConfigurationError(
@@ -1095,5 +1103,5 @@ def region_of_attraction(
         return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
     raise ConfigurationError(
         f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "
-        "it takes a PIDPBC (H_d) or an LQR (x^T P x)"
+        "it takes a PIDPBC (H_d), an IDAPBC (its H_d) or an LQR (x^T P x)"
     )
