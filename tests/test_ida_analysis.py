@@ -23,6 +23,8 @@ T_FINAL = {"cart_pole": 15.0, "cart_pendulum_incline": 15.0, "inertia_wheel_pend
 #: H_d(t) may rise above its past minimum by the run's integration error only (relative to
 #: H_d(0), rtol 1e-9 on the state).
 BALANCE_TOL = 1e-5
+#: how the runs here integrate [rel, abs]
+SOLVER = pp.Solver(rtol=1e-9, atol=1e-11)
 
 
 @pytest.fixture(scope="module", params=ROBOTS)
@@ -62,7 +64,7 @@ def test_region_states_converge(ida: pp.IDAPBC, region: pp.RegionEstimate) -> No
     for q0, v0 in zip(qs, vs, strict=True):
         assert region.contains(q0, v0) and ida.contains(q0, v0)
         assert ida.lyapunov(q0, v0) <= region.level
-        traj = pp.simulate(ida, q0, v0, t_final=T_FINAL[ida.robot.name], rtol=1e-9, atol=1e-11)
+        traj = pp.simulate(ida, q0, v0, t_final=T_FINAL[ida.robot.name], solver=SOLVER)
         assert traj.status == "success", traj.message
         Hd = np.asarray(traj.H_d)
         assert np.max(np.diff(Hd)) <= BALANCE_TOL * max(Hd[0], 1e-12)
@@ -269,5 +271,5 @@ def test_furuta_outside_the_class_gets_the_ida_path(capsys: pytest.CaptureFixtur
     assert res.report.holds and res.decay_rate >= res.default_decay_rate * (1 - 1e-9)
     qs, vs = res.region.sample(2, seed=3)
     for q0, v0 in zip(qs, vs, strict=True):
-        traj = pp.simulate(res.controller, q0, v0, t_final=5.0, rtol=1e-9, atol=1e-11)
+        traj = pp.simulate(res.controller, q0, v0, t_final=5.0, solver=SOLVER)
         assert traj.converged, (q0, v0, traj.q[-1])

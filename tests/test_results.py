@@ -42,6 +42,7 @@ RESULTS = (
     "BatchResult",
     "EquilibriumTable",
     "Equilibrium",
+    "IdaReport",
 )
 #: The methods the base writes once: no result class may define its own.
 WRITTEN_ONCE = ("to_dict", "to_json", "__repr__", "__str__", "_repr_html_", "_render")
@@ -119,6 +120,7 @@ def results(incline, paper, lqr):
         "BatchResult": pp.simulate_many(paper, q0s, t_final=2.0, n_jobs=1),
         "EquilibriumTable": pp.equilibria(incline),
         "Equilibrium": pp.nearest_equilibrium(incline, [3.0, 0.2]),
+        "IdaReport": pp.check_idapbc(incline, samples=16, seed=4),
     }
 
 
@@ -176,6 +178,13 @@ def test_to_dict_is_json_with_the_shared_keys(results, kind, incline):
 
 #: Per result type: (key path in to_dict, attribute) pairs that must round-trip exactly.
 ROUND_TRIPS = {
+    "IdaReport": lambda r: [
+        (("holds",), r.holds),
+        (("q_r",), r.q_r),
+        (("interval",), r.interval),
+        (("results", 5, "residual"), r["M_d > 0"].residual),
+        (("results", 5, "worst_q"), r["M_d > 0"].worst_q),
+    ],
     "AssumptionReport": lambda r: [
         (("in_class",), r.in_class),
         (("energy_scale",), r.energy_scale),
@@ -286,6 +295,11 @@ def test_non_finite_numbers_are_written_as_none(results):
 # ---------------------------------------------------------------------------- text, repr
 #: Per result type: the figures its summary must state (formatted as the summary does).
 FIGURES = {
+    "IdaReport": lambda r: [
+        f"{r['M_d > 0'].residual:.3g}",
+        f"IDA-PBC applies: yes (q_r = {r.q_r})",
+        "16 seeded samples (seed 4)",
+    ],
     "AssumptionReport": lambda r: [
         "In class (A1-A4, A6): yes",
         f"{r['A3'].residual:.3g}",

@@ -40,11 +40,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize
 
 from .. import _progress
+from .._lazy import LazyModule
 from ..errors import PidPbcError
 from ..ida import IDAPBC
+
+#: scipy.optimize, imported by the first search (the analysis layer loads without it)
+optimize = LazyModule("scipy.optimize")
 
 __all__ = ["LYAPUNOV", "SEGMENT_POINTS", "ida_region"]
 
@@ -160,7 +163,7 @@ def _refine_face(
         except PidPbcError:
             return np.inf
 
-    res = minimize(
+    res = optimize.minimize(
         f,
         q0[free],
         method="L-BFGS-B",
@@ -240,7 +243,7 @@ def _refine_torque(lev: _IdaLevel, x0: np.ndarray, i: int, sign: float, limit: f
     )
     bounds = list(zip(lo, hi, strict=True)) + [(None, None)] * n
     try:
-        res = minimize(
+        res = optimize.minimize(
             H, x0, method="SLSQP", bounds=bounds,
             constraints=[{"type": "ineq", "fun": cons}], options={"maxiter": 60},
         )  # fmt: skip

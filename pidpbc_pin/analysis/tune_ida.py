@@ -39,9 +39,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import differential_evolution
 
 from .. import validation
+from .._lazy import LazyModule
 from ..errors import ConfigurationError, IdaPbcError
 from ..ida import IDAPBC, IdaReport, check_idapbc
 from ..ida.matching import default_inertia, linear_closed_loop
@@ -49,6 +49,9 @@ from ..reports import Result, domain_text, evidence
 from ..robot import Robot
 from ._types import DomainLike
 from .region import RegionEstimate, TorqueLimitsLike, region_of_attraction, torque_limit
+
+#: scipy.optimize, imported by the first search (the analysis layer loads without it)
+optimize = LazyModule("scipy.optimize")
 
 __all__ = ["KAPPAS", "LOG_BOUNDS", "OBJECTIVES", "TORQUE_SCALES", "IdaTuningResult", "tune_idapbc"]
 
@@ -268,7 +271,7 @@ def tune_idapbc(
         def cost(y: np.ndarray, k: float | None = k) -> float:
             return closed.cost(y if k is None else np.concatenate([[k], y]))
 
-        res = differential_evolution(
+        res = optimize.differential_evolution(
             cost, bounds[free], seed=seed, maxiter=int(maxiter), popsize=int(popsize),
             init="latinhypercube", polish=True, tol=1e-8,
         )  # fmt: skip

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import validation
 from ..errors import ConfigurationError, IdaPbcError, PidPbcError
+from ..protocols import SeedLike
 from ..reports import AssumptionResult, CheckReport
 from ..robot import Robot
 from .design import DESCRIPTIONS, check_inertia, design
@@ -84,7 +86,7 @@ def check_idapbc(
     inertia: ArrayLike | None = None,
     domain: tuple[float, float] | None = None,
     samples: int = 64,
-    seed: int = 0,
+    seed: SeedLike = 0,
 ) -> IdaReport:
     """Check the conditions of :class:`~pidpbc_pin.IDAPBC` for ``robot`` at ``q_star``.
 
@@ -105,6 +107,11 @@ def check_idapbc(
     >>> pp.check_idapbc(pp.load_model("spherical_pendulum_puck")).failed()[0].name
     'degree one'
     """
+    if not isinstance(robot, Robot):
+        raise ConfigurationError(
+            f"check_idapbc expects a pidpbc_pin.Robot, got {type(robot).__name__}"
+        )
+    samples, seed = validation.samples(samples), validation.seed(seed)
     q = np.zeros(robot.n) if q_star is None else np.array(robot.check_vector(q_star), float)
     Md = None if inertia is None else check_inertia(inertia, robot.n)
     try:

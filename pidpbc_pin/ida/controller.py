@@ -37,8 +37,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import validation
 from ..errors import ConfigurationError, IdaPbcError
 from ..linearization import Linearization, linearize
+from ..protocols import SeedLike
 from ..robot import Robot
 from .design import Design, check_inertia, design, square
 
@@ -127,8 +129,13 @@ class IDAPBC:
         damping: ArrayLike | None = None,
         domain: tuple[float, float] | None = None,
         samples: int = 64,
-        seed: int = 0,
+        seed: SeedLike = 0,
     ) -> None:
+        if not isinstance(robot, Robot):
+            raise ConfigurationError(
+                f"IDAPBC expects a pidpbc_pin.Robot, got {type(robot).__name__}"
+            )
+        samples, seed = validation.samples(samples), validation.seed(seed)
         q_star = np.array(robot.check_vector(q_star), dtype=float)
         q_star.setflags(write=False)
         n, m = robot.n, robot.m
