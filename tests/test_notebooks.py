@@ -29,6 +29,7 @@ NAMES = (
     "04_overhead_crane",
     "05_linear_systems",
     "06_pidpbc_vs_lqr",
+    "07_total_energy_shaping",
 )
 #: Seconds a single cell may take before the run is declared hung.
 CELL_TIMEOUT = 300
@@ -97,6 +98,7 @@ def executed(tmp_path_factory) -> Callable[[str], tuple[Any, Path]]:
             )
             mp = pytest.MonkeyPatch()
             mp.setenv("PIDPBC_NOTEBOOK_OUT", str(out))
+            mp.setenv("PIDPBC_NOTEBOOK_SMALL", "1")  # the small grids of notebooks that have them
             try:
                 client.execute()
             finally:
@@ -280,3 +282,33 @@ def test_pidpbc_vs_lqr_notebook_results(executed):
     assert {"basins_incline.png", "transients_incline.png", "basins_crane.png"} <= {
         p.name for p in out.iterdir()
     }
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_total_energy_shaping_notebook_results(executed):
+    nb, out = executed("07_total_energy_shaping")
+    s = _summary(nb)
+    assert s["small"] is True
+    # Sec. 6.2 from q(0) = (20 deg, -0.6 m): every controller converges, none needs 100 s
+    rows = s["sec62"]
+    assert {"PID-PBC (paper)", "PID-PBC (tuned)", "IDA-PBC"} <= set(rows)
+    for label, r in rows.items():
+        assert r["status"] == "success" and r["final error"] < 1e-6, label
+        assert 0.0 < r["settling 2 % [s]"] <= r["settling 1e-3 [s]"] < 30.0, label
+        assert r["peak |q_u| [deg]"] >= 20.0 - 1e-9 and r["peak |u| [N]"] > 0.0, label
+    assert s["verdict_sec62"]["over_100_s"] is False
+    for label, r in s["scenario"].items():
+        assert r["status"] == "success" and r["error at 10 s"] < 5e-3, label
+    # certified sets: non-empty, inside the box, and not lying on the basin grid
+    assert s["certificates_hold"] is True
+    for key, r in s["areas"].items():
+        assert 0.0 < r["fraction"] < 1.0, key
+    assert set(s["area_ratio_ida_pid"]) == {"cart_pendulum_incline", "inertia_wheel_pendulum"}
+    # every admissible design of either method is Hurwitz; the PID-PBC sweep holds the
+    # paper's gains, whose slowest pole is -2.17 1/s
+    for method, r in s["poles"].items():
+        assert r["designs"] >= 2 and r["max Re"] < 0.0, method
+    assert s["poles"]["PID-PBC"]["best decay rate"] > 2.0
+    assert {"sec62_transients.png", "basins.png", "poles.png"} <= {p.name for p in out.iterdir()}
+    assert "docs/paper-notes.md" in "".join(c.source for c in nb.cells)
