@@ -522,9 +522,12 @@ class IdaPbcError(PidPbcError, ValueError):
         condition: the name of the failing condition (as in the report of
             :func:`~pidpbc_pin.check_idapbc`, e.g. ``"degree one"``, ``"domain"``).
         reason: what fails, by how much and where.
+        run_status: the status of a simulated run this error ends (``"left_domain"`` for
+            the ``"domain"`` condition, None otherwise).
     """
 
     def __init__(self, condition: str, reason: str) -> None:
         self.condition = condition
         self.reason = reason
+        self.run_status = "left_domain" if condition == "domain" else None
         super().__init__(f"IDA-PBC condition {condition!r} fails: {reason}")

@@ -362,3 +362,25 @@ def test_bad_input_names_the_cause() -> None:
     assert info.value.condition == "equilibrium"
     report = pp.check_idapbc(robot, [0.3, 0.0])
     assert report.failed()[0].name == "equilibrium" and report.failed()[0].residual > 0.1
+
+
+@pytest.mark.parametrize("period", [None, 1e-3])
+def test_a_run_leaving_the_solved_interval_stops_as_left_domain(period):
+    """A design that swings q_r past the end of its interval: the engine stops the run there
+    (continuous: at the stop margin's crossing; sampled: at the tick that finds q_r outside)
+    as "left_domain", named in the message; basin_map counts such a run as stopped."""
+    robot = pp.load_model("cart_pendulum_incline")
+    base = pp.IDAPBC(robot, np.zeros(2))
+    ida = pp.IDAPBC(robot, np.zeros(2), potential_gain=2 * base.potential_gain, damping=base.K_v)
+    traj = pp.simulate(
+        ida, [np.deg2rad(20), -0.6], t_final=30.0, feedback=pp.Feedback(control_period=period)
+    )
+    assert traj.status == "left_domain", traj.message
+    assert "interval" in traj.message and not traj.converged
+    lo, hi = ida.interval
+    s_end = traj.q[-1, ida.r]
+    if period is None:  # stopped on the margin, just inside the interval
+        assert lo < s_end < hi and min(s_end - lo, hi - s_end) <= 2e-3 * (hi - lo)
+    grid = {"pendulum": [np.deg2rad(20)], "cart": [-0.6]}
+    basin = pp.basin_map(ida, grid, 30.0, n_jobs=1)
+    assert basin.counts()["stopped"] == 1

@@ -68,7 +68,7 @@ MAX_GRID_POINTS = 100_000
 BASIN_TOLERANCE = 1e-3
 _SYMBOL = {"converged": "o", "unsettled": "u", "diverged": "x", "stopped": "s"}
 _BLOWUP = ("diverged", "nan")
-_STOPPED = ("singular_gain", "integration_failed", "error")
+_STOPPED = ("singular_gain", "left_domain", "integration_failed", "error")
 
 
 def _outcome(status: str, error: float, tolerance: float, start: float) -> str:

@@ -193,6 +193,23 @@ class IDAPBC:
         """The (empty) controller state."""
         return np.zeros(0)
 
+    #: the status of a run the engine stops at the end of the solved interval
+    stop_status = "left_domain"
+    #: what :meth:`stop_margin` measures, for the engine's message
+    stop_name = "the distance of q_r to the end of the solved interval"
+    #: why a run stops there, for the engine's message
+    stop_reason = (
+        "the matching ODEs are solved on that interval only (IDAPBC(domain=...) sets it; "
+        "pp.check_idapbc says how far they can go)"
+    )
+
+    def stop_margin(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> float:
+        """min(q_r - lower, upper - q_r) [rad] or [m]: positive inside :attr:`interval`; the
+        engine stops the run as ``"left_domain"`` where it falls to ``det_threshold`` of its
+        initial value (the engine's stop-margin protocol, as PID-PBC's det K(q_u))."""
+        s = float(np.asarray(q, dtype=float)[self.r])
+        return min(s - self.interval[0], self.interval[1] - s)
+
     def control(
         self, q: ArrayLike, v: ArrayLike, xi: ArrayLike | None = None
     ) -> tuple[np.ndarray, np.ndarray]:

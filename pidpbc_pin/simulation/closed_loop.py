@@ -38,6 +38,7 @@ from .protocol import (
     SupportsSetpoints,
     SupportsStop,
 )
+from .trajectory import STATUSES
 
 #: ``control(q, v, xi) -> (tau, xi_dot)`` (or ``control_unchecked``)
 _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArray]]
@@ -104,6 +105,8 @@ class Monitor:
     bad_x: np.ndarray | None = None
     bad_what: str = ""
     bad_status: str = "nan"
+    #: the status of a run stopped by the controller's margin (its ``stop_status``)
+    stop_status: str = "singular_gain"
 
     def flag(self, t: float, x: np.ndarray, what: str, status: str = "nan") -> None:
         self.bad_nfev, self.bad_t, self.bad_x = self.nfev, t, np.array(x, dtype=float)
@@ -137,9 +140,13 @@ class Stop:
 
 def law_failure(exc: Exception) -> tuple[str, str]:
     """(what failed, status) of a controller that raised: ``"singular_gain"`` for a
-    :class:`~pidpbc_pin.errors.GainError`, else ``"nan"``."""
+    :class:`~pidpbc_pin.errors.GainError`, the error's own ``run_status`` where it names one
+    (an IDA-PBC state outside its solved interval: ``"left_domain"``), else ``"nan"``."""
     if isinstance(exc, GainError):
         return f"the control law ({exc})", "singular_gain"
+    status = getattr(exc, "run_status", None)
+    if isinstance(status, str) and status in STATUSES:
+        return f"the control law ({exc})", status
     return f"the controller's torque ({exc})", "nan"
 
 
@@ -268,6 +275,7 @@ class ClosedLoop:
         margin = getattr(ctrl, "stop_margin", None)
         self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
         self.watch = opts.det_threshold > 0 and self.stop_status is not None
+        self.monitor.stop_status = self.stop_status or "singular_gain"
         self.margin0 = float("nan")
         self.sign0, self.scale0 = 1.0, 1.0
         if callable(margin) and self.stop_status is not None:
@@ -535,7 +543,7 @@ def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
     names = list(o.ctrl.robot.coordinate_names)
     where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n : 2 * n])}"
     status = stop.status
-    if status == "singular_gain" and not stop.detail:
+    if status == loop.stop_status and not stop.detail:
         c = cast("SupportsStop", loop.ctrl)  # a stop of its margin: the controller has one
         value = float(c.stop_margin(stop.x[:n], stop.x[n : 2 * n], loop.xi_of(stop.x)))
         name = getattr(c, "stop_name", "the stop margin")
@@ -546,7 +554,9 @@ def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
         )
     elif status == "diverged":
         message = f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}"
-    elif status in ("nan", "singular_gain"):
+    elif status == "left_domain":  # the controller raised: its state left where it is defined
+        message = f"{stop.detail} {where}"
+    elif status in ("nan", "singular_gain", loop.stop_status):
         message = f"{stop.detail} became NaN or inf {where}"
     else:
         message = f"the integrator ({o.method}) failed: {stop.detail} {where}"

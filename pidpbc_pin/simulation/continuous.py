@@ -49,7 +49,6 @@ class SolverOptions(TypedDict):
 
 __all__ = ["PACE_FACTOR", "PACE_STEPS", "integrate", "pace_stop", "run_continuous", "solver_class"]
 
-_EVENT_STATUS = ("singular_gain", "diverged")
 _EPS = np.finfo(float).eps
 
 #: Steps between two checks of the pace (see :func:`pace_stop`).
@@ -250,7 +249,8 @@ def _advance(
             dense = cast("DenseOutput", sol)
             k_out = _samples_at_stop(dense, t_out, k_out, t_stop, out)
             x_stop = np.asarray(dense(t_stop), dtype=float)
-            return Stop(_EVENT_STATUS[which], t_stop, x_stop, ""), t_stop, x_stop, None, k_out
+            status = monitor.stop_status if which == 0 else "diverged"
+            return Stop(status, t_stop, x_stop, ""), t_stop, x_stop, None, k_out
         if t_next <= t_new:
             # the dense output costs 3 more evaluations (DOP853): only for steps with samples
             k_out = fill(t_out, k_out, t_new, out)

@@ -146,6 +146,10 @@ def simulate(
       K(q_u(0))|` falls to ``det_threshold``: the control law (eq. (14) [bark]) is becoming
       singular because A5 fails along the motion (disable with
       ``solver=Solver(det_threshold=0)``);
+    - ``"left_domain"``: the state left where the controller is defined (an
+      :class:`~pidpbc_pin.IDAPBC`'s q_r reaching the end of the interval its matching ODEs
+      were solved on: its stop margin falls to ``det_threshold`` of its initial value, or,
+      with sampled data, a tick finds q_r outside);
     - ``"diverged"``: :math:`\\max(|q|_\\infty, |\\dot q|_\\infty)` reaches
       ``max_state_norm``;
     - ``"nan"``: the controller or the dynamics returned NaN or inf;

@@ -49,7 +49,14 @@ __all__ = [
 ]
 
 #: Possible values of :attr:`Trajectory.status`.
-STATUSES = ("success", "singular_gain", "diverged", "nan", "integration_failed")
+STATUSES = (
+    "success",
+    "singular_gain",
+    "left_domain",
+    "diverged",
+    "nan",
+    "integration_failed",
+)
 
 #: Fields filled from the controller's ``diagnostics`` member (``None`` without one).
 DIAGNOSTICS = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
