@@ -384,3 +384,28 @@ def test_a_run_leaving_the_solved_interval_stops_as_left_domain(period):
     grid = {"pendulum": [np.deg2rad(20)], "cart": [-0.6]}
     basin = pp.basin_map(ida, grid, 30.0, n_jobs=1)
     assert basin.counts()["stopped"] == 1
+
+
+def test_plots_and_compare_take_an_ida_run():
+    """The plots draw an IDA-PBC run (its H_d as the Lyapunov panel) and a basin with the
+    IDA-PBC's certified region over it; compare certifies the IDA-PBC's region."""
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from pidpbc_pin.viz import plots
+
+    robot = pp.load_model("cart_pole")
+    ida = pp.IDAPBC(robot, np.zeros(2))
+    traj = pp.simulate(ida, [0.1, 0.0], t_final=5.0)
+    assert traj.converged
+    fig = Figure()
+    ax = fig.subplots()
+    assert plots.plot_lyapunov(traj, ax=ax) is not None
+    assert np.all(np.diff(np.asarray(traj.H_d)) <= 1e-12 * float(traj.H_d[0]))
+    plots.plot_trajectory(traj)
+    basin = pp.basin_map(ida, {"pole": np.linspace(-0.3, 0.3, 3)}, 5.0, n_jobs=1)
+    region = pp.region_of_attraction(ida, samples=256)
+    plots.plot_basin(basin, region=region)
+    cmp = pp.compare([ida], pp.Scenarios(q0=[[0.1, 0.0]], t_final=5.0, region_samples=256))
+    assert cmp.to_pandas().iloc[0]["region_fraction"] > 0
