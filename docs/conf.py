@@ -141,6 +141,10 @@ myst_enable_extensions = ["dollarmath", "amsmath"]
 myst_heading_anchors = 3
 
 nb_execution_mode = os.environ.get("PIDPBC_DOCS_EXECUTE", "force")
+# Notebook 07 takes four minutes at full size: the site runs it on its small grids (as the
+# test suite does) and shows the full-size figures, made by running it without this variable
+# (``python scripts/ida_figures.py``), as files in docs/figures/ from docs/paper-notes.md.
+os.environ.setdefault("PIDPBC_NOTEBOOK_SMALL", "1")
 nb_execution_timeout = 600
 nb_execution_raise_on_error = True
 nb_execution_show_tb = True
