@@ -129,20 +129,7 @@ def check_idapbc(
             ),
         )
         return _report(robot, q, results, samples, seed, None, None)
-    checked = tuple(
-        AssumptionResult(
-            c.name,
-            DESCRIPTIONS[c.name],
-            bool(c.holds),
-            float(c.residual),
-            float(c.tolerance),
-            None if c.worst_q is None else np.array(c.worst_q, dtype=float),
-            c.message,
-            c.sense,
-            c.structural,
-        )
-        for c in d.conditions
-    )
+    checked = tuple(d.conditions)
     q_r = robot.coordinate_names[d.r] if len(d.conditions) > 2 else None
     return _report(robot, q, checked, samples, seed, q_r, d.interval)
 

@@ -29,11 +29,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigurationError
+from ..reports import AssumptionResult
 from ..robot import Robot
 from . import matching
 from .matching import STRUCTURE_TOLERANCE, MatchingTable
 
-__all__ = ["MARGIN", "Condition", "Design", "check_inertia", "design", "square"]
+__all__ = ["MARGIN", "Design", "check_inertia", "condition", "design", "square"]
 
 #: Relative margin of ``M_d > 0`` (lambda_min(M_d(q_r)) / lambda_min(M_d*)) and of
 #: ``V_d minimum`` (V_p'(s) / ((s - s*) V_p''(s*))): a grid point counts as valid when its
@@ -52,26 +53,36 @@ DESCRIPTIONS = {
 }
 
 
-@dataclass(frozen=True)
-class Condition:
-    """One checked condition (see :data:`DESCRIPTIONS`); residual and tolerance as in the
-    report: ``holds`` iff ``residual <= tolerance`` (``sense "<="``) or ``>=``."""
-
-    name: str
-    holds: bool
-    residual: float
-    tolerance: float
-    worst_q: np.ndarray | None
-    message: str
-    sense: str = "<="
-    structural: bool = False
+def condition(
+    name: str,
+    holds: object,
+    residual: object,
+    tolerance: object,
+    worst_q: object,
+    message: str,
+    sense: str = "<=",
+    structural: bool = False,
+) -> AssumptionResult:
+    """One checked condition (see :data:`DESCRIPTIONS`) as the report's row: ``holds`` iff
+    ``residual <= tolerance`` (``sense "<="``) or ``>=``."""
+    return AssumptionResult(
+        name,
+        DESCRIPTIONS[name],
+        bool(holds),
+        float(residual),  # type: ignore[arg-type]
+        float(tolerance),  # type: ignore[arg-type]
+        None if worst_q is None else np.array(worst_q, dtype=float),
+        message,
+        sense,
+        structural,
+    )
 
 
 @dataclass
 class Design:
     """What :func:`design` found: the conditions and, when they all hold, the pieces."""
 
-    conditions: list[Condition] = field(default_factory=list)
+    conditions: list[AssumptionResult] = field(default_factory=list)
     r: int = 0
     Md_star: np.ndarray | None = None
     P: np.ndarray | None = None
@@ -85,7 +96,7 @@ class Design:
     def holds(self) -> bool:
         return len(self.conditions) == len(DESCRIPTIONS) and all(c.holds for c in self.conditions)
 
-    def first_failure(self) -> Condition | None:
+    def first_failure(self) -> AssumptionResult | None:
         return next((c for c in self.conditions if not c.holds), None)
 
 
@@ -155,7 +166,7 @@ def design(
     n, s = robot.n, robot.s
     if s != 1:
         add(
-            Condition(
+            condition(
                 "degree one",
                 False,
                 float(s),
@@ -168,7 +179,7 @@ def design(
         )
         return d
     add(
-        Condition(
+        condition(
             "degree one",
             True,
             1.0,
@@ -185,7 +196,7 @@ def design(
     ok = len(st.depends) <= 1
     dep = ", ".join(names[k] for k in st.depends) or "none (M constant)"
     add(
-        Condition(
+        condition(
             "M on one coordinate",
             ok,
             st.inertia_residual,
@@ -199,7 +210,7 @@ def design(
         return d
     ok = st.potential_residual <= STRUCTURE_TOLERANCE
     add(
-        Condition(
+        condition(
             "potential on q_r",
             ok,
             st.potential_residual,
@@ -222,7 +233,7 @@ def design(
     res = abs(float(g[0])) / gscale
     ok = res <= 1e-9
     add(
-        Condition(
+        condition(
             "equilibrium",
             ok,
             res,
@@ -245,7 +256,7 @@ def design(
     w0 = np.linalg.solve(robot.mass_matrix(q_star), Md[:, 0])
     if abs(w0[r]) <= 1e-12 * np.abs(w0).max():
         add(
-            Condition(
+            condition(
                 "ODE solvable",
                 False,
                 0.0,
@@ -328,7 +339,7 @@ def _conditions(
     ok = short <= 1e-12
     where = reached[0] if reached[0] - wanted[0] >= wanted[1] - reached[1] else reached[1]
     add(
-        Condition(
+        condition(
             "ODE solvable",
             ok,
             short,
@@ -369,7 +380,7 @@ def _conditions(
             hess = _vd_hessian_min(robot, q_star, r, Md)
             ok = ok and hess > 0
             msg += f"; smallest eigenvalue of the Hessian of V_d at q*: {hess:.3g}"
-        add(Condition(key, ok, worst, MARGIN, at(float(table.grid[k])), msg, sense=">="))
+        add(condition(key, ok, worst, MARGIN, at(float(table.grid[k])), msg, sense=">="))
 
 
 def _vd_hessian_min(robot: Robot, q_star: np.ndarray, r: int, Md: np.ndarray) -> float:
