@@ -16,6 +16,7 @@ and a missing file only leaves those names unlinked.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -128,12 +129,41 @@ intersphinx_mapping = {
 
 # The notebooks live in notebooks/ at the top of the repository; Sphinx reads sources from
 # docs/ only, so they are copied (not linked: copies survive any checkout) on each build.
+# When PIDPBC_EXECUTED_NOTEBOOKS names a folder where the test suite saved the notebooks it
+# executed (CI runs the tests first), a saved copy whose code cells are those of the stored
+# notebook is used as it is, marked not to be executed again: each notebook runs once per CI.
 _NB_SRC = ROOT / "notebooks"
 _NB_DST = HERE / "notebooks"
+
+
+def _code_cells(notebook: dict) -> list[str]:
+    return [
+        "".join(c["source"]) if isinstance(c["source"], list) else c["source"]
+        for c in notebook["cells"]
+        if c["cell_type"] == "code"
+    ]
+
+
+def _copy_notebook(stored: Path, dst: Path, executed_dir: Path | None) -> bool:
+    """Copy ``stored`` to ``dst``, or its executed copy from ``executed_dir`` when that one has
+    the same code cells (then marked ``execution_mode: off``). True when the executed copy was
+    used."""
+    executed = executed_dir / stored.name if executed_dir is not None else None
+    if executed is not None and executed.is_file():
+        ran = json.loads(executed.read_text(encoding="utf-8"))
+        if _code_cells(ran) == _code_cells(json.loads(stored.read_text(encoding="utf-8"))):
+            ran["metadata"].setdefault("mystnb", {})["execution_mode"] = "off"
+            dst.write_text(json.dumps(ran, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+            return True
+    shutil.copy2(stored, dst)
+    return False
+
+
+_EXECUTED = os.environ.get("PIDPBC_EXECUTED_NOTEBOOKS")
 if _NB_SRC.is_dir():
     _NB_DST.mkdir(exist_ok=True)
     for nb in sorted(_NB_SRC.glob("*.ipynb")):
-        shutil.copy2(nb, _NB_DST / nb.name)
+        _copy_notebook(nb, _NB_DST / nb.name, Path(_EXECUTED) if _EXECUTED else None)
 
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 exclude_patterns = ["_build", "_inventories", "**.ipynb_checkpoints"]

@@ -13,6 +13,7 @@ about a minute.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import runpy
@@ -218,3 +219,27 @@ def test_fetch_inventories_writes_checked_files(tmp_path, monkeypatch):
         fetcher["fetch"]("bad", "https://bad.example/", tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["numpy.inv"]
     assert {"numpy", "scipy", "matplotlib", "python"} <= set(fetcher["projects"]())
+
+
+def test_conf_uses_an_executed_notebook_only_when_its_code_is_the_stored_code(tmp_path):
+    conf = runpy.run_path(str(DOCS / "conf.py"))
+    copy = conf["_copy_notebook"]
+    stored, executed, dst = tmp_path / "nb.ipynb", tmp_path / "ran", tmp_path / "out.ipynb"
+    executed.mkdir()
+    cell = {"cell_type": "code", "source": ["x = 1\n", "x"], "metadata": {}, "outputs": []}
+    nb = {"cells": [cell], "metadata": {}, "nbformat": 4, "nbformat_minor": 5}
+    stored.write_text(json.dumps(nb), encoding="utf-8")
+    ran = json.loads(json.dumps(nb))
+    ran["cells"][0]["source"] = "x = 1\nx"  # nbformat writes sources as one string
+    ran["cells"][0]["outputs"] = [{"output_type": "execute_result", "data": {"text/plain": "1"}}]
+    (executed / "nb.ipynb").write_text(json.dumps(ran), encoding="utf-8")
+
+    assert copy(stored, dst, executed) is True
+    got = json.loads(dst.read_text(encoding="utf-8"))
+    assert got["cells"][0]["outputs"] and got["metadata"]["mystnb"]["execution_mode"] == "off"
+
+    ran["cells"][0]["source"] = "x = 2\nx"  # the notebook changed since it was executed
+    (executed / "nb.ipynb").write_text(json.dumps(ran), encoding="utf-8")
+    assert copy(stored, dst, executed) is False
+    assert json.loads(dst.read_text(encoding="utf-8")) == nb
+    assert copy(stored, dst, None) is False

@@ -4,13 +4,16 @@ Each notebook asserts its own key facts (a broken library fails the notebook); h
 stored files are checked for outputs, every notebook is executed with the ``python3`` kernel
 (the venv's, installed by ``make``), and the JSON line printed by each notebook's cell tagged
 ``summary`` is read back and checked against the paper's claims and the measured facts.
-Outputs go to a temporary directory through ``PIDPBC_NOTEBOOK_OUT``.
+Outputs go to a temporary directory through ``PIDPBC_NOTEBOOK_OUT``; with
+``PIDPBC_EXECUTED_NOTEBOOKS`` set, each executed notebook is saved in that folder for the
+documentation build (docs/conf.py), so that CI runs each notebook once.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -85,6 +88,13 @@ def executed(tmp_path_factory) -> Callable[[str], tuple[Any, Path]]:
     if not _kernel_available():
         pytest.skip("no Jupyter kernel named 'python3' (make installs it into the venv)")
     out = tmp_path_factory.mktemp("notebook_out")
+    keep = (
+        Path(os.environ["PIDPBC_EXECUTED_NOTEBOOKS"])
+        if os.environ.get("PIDPBC_EXECUTED_NOTEBOOKS")
+        else None
+    )
+    if keep:
+        keep.mkdir(parents=True, exist_ok=True)
     cache: dict[str, Any] = {}
 
     def run(name: str) -> tuple[Any, Path]:
@@ -103,6 +113,8 @@ def executed(tmp_path_factory) -> Callable[[str], tuple[Any, Path]]:
                 client.execute()
             finally:
                 mp.undo()
+            if keep:  # for the documentation build that follows (docs/conf.py)
+                nbformat.write(nb, keep / f"{name}.ipynb")
             cache[name] = (nb, out / name)
         return cache[name]
 
