@@ -16,6 +16,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from .. import validation
 from ..assumptions import IN_CLASS, AssumptionReport, check_assumptions
@@ -31,6 +32,8 @@ __all__ = ["MAX_SUBSETS", "ActuationChoice", "ActuationTable", "find_actuations"
 
 #: Largest number of actuation subsets :func:`find_actuations` checks in one call.
 MAX_SUBSETS = 4096
+#: first_failure, residual, tolerance, worst_q and message of an :class:`ActuationChoice`
+_Verdict = tuple[str | None, float, float, np.ndarray | None, str]
 
 
 @dataclass(frozen=True)
@@ -124,22 +127,15 @@ class ActuationTable(Result):
         ]
 
     def _row(self, c: ActuationChoice) -> tuple[str, str, str, str]:
+        joints = ", ".join(c.actuated)
         if c.report is None:  # the robot could not be built with this choice
-            return (", ".join(c.actuated), "no", "-", c.message)
+            return (joints, "no", "-", c.message)
         if c.in_class:
             extra = ", ".join(f"{a} {'yes' if c.report[a].holds else 'no'}" for a in ("A8", "A9"))
-            return (", ".join(c.actuated), "yes", "-", extra)
-        where = (
-            ""
-            if c.worst_q is None
-            else " at q = " + np.array2string(c.worst_q, precision=3, separator=", ")
-        )
-        return (
-            ", ".join(c.actuated),
-            "no",
-            f"{c.first_failure}: {c.residual:.3g} > {c.tolerance:.3g}",
-            c.message + where,
-        )
+            return (joints, "yes", "-", extra)
+        q = "" if c.worst_q is None else np.array2string(c.worst_q, precision=3, separator=", ")
+        failure = f"{c.first_failure}: {c.residual:.3g} > {c.tolerance:.3g}"
+        return (joints, "no", failure, c.message + (f" at q = {q}" if q else ""))
 
     def _title(self) -> str:
         return (
@@ -205,8 +201,6 @@ def _base_robot(urdf_or_robot: Robot | str | os.PathLike[str]) -> Robot:
 
 
 def _with_actuation(base: Robot, actuated: Sequence[str]) -> Robot:
-    import pinocchio as pin
-
     return Robot(
         pin.Model(base.model),
         list(actuated),
@@ -237,24 +231,14 @@ def _choice(
     failed = tuple(r.name for r in report.failed())
     ida = ida_verdict(robot, samples=samples, seed=seed)[1]
     first = next((report[a] for a in IN_CLASS if not report[a].holds), None)
-    if first is None:
-        msg = "; ".join(f"{a}: {report[a].message}" for a in ("A8", "A9"))
-        return ActuationChoice(
-            actuated, robot.coordinate_names, True, failed, None, nan, nan, None, msg, report, ida
-        )
-    return ActuationChoice(
-        actuated,
-        robot.coordinate_names,
-        False,
-        failed,
-        first.name,
-        first.residual,
-        first.tolerance,
-        first.worst_q,
-        first.message,
-        report,
-        ida,
+    a89 = "; ".join(f"{a}: {report[a].message}" for a in ("A8", "A9"))
+    verdict: _Verdict = (
+        (None, nan, nan, None, a89)
+        if first is None
+        else (first.name, first.residual, first.tolerance, first.worst_q, first.message)
     )
+    names = robot.coordinate_names
+    return ActuationChoice(actuated, names, first is None, failed, *verdict, report, ida)
 
 
 def find_actuations(
@@ -307,46 +291,38 @@ def find_actuations(
     base = _base_robot(urdf_or_robot)
     joints = tuple(base.joint_names)
     n = len(joints)
-    if candidates is None:
-        cand = joints
-    else:
-        if isinstance(candidates, str):
-            candidates = [candidates]
-        unknown = [j for j in candidates if j not in joints]
-        if unknown or not candidates:
-            raise ConfigurationError(
-                f"candidates must be movable joints of {base.name!r}, got {list(candidates)!r}; "
-                "its movable joints are: " + ", ".join(joints)
-            )
-        cand = tuple(j for j in joints if j in set(candidates))
+    wanted = [candidates] if isinstance(candidates, str) else list(candidates or [])
+    wanted = list(joints) if candidates is None else wanted
+    if not wanted or any(j not in joints for j in wanted):
+        raise ConfigurationError(
+            f"candidates must be movable joints of {base.name!r}, got {candidates!r}; "
+            "its movable joints are: " + ", ".join(joints)
+        )
+    cand = tuple(j for j in joints if j in wanted)
     top = min(len(cand), n - 1)
-    if max_actuated is None:
-        max_actuated = top
-    if (
-        isinstance(max_actuated, bool)
-        or not isinstance(max_actuated, (int, np.integer))
-        or not 1 <= max_actuated <= top
-    ):
+    kmax = top if max_actuated is None else max_actuated
+    if isinstance(kmax, bool) or not isinstance(kmax, (int, np.integer)) or not 1 <= kmax <= top:
         raise ConfigurationError(
             f"max_actuated must be an integer from 1 to {top} ({n} movable joints, "
             f"{len(cand)} candidates, never all joints actuated), got {max_actuated!r}"
         )
+    kmax = int(kmax)
     if domain is not None and not isinstance(domain, Mapping):
         raise ConfigurationError(
             "domain must be a dict {joint: (lower, upper)} (its meaning must not depend on "
             f"the coordinate order, which changes with the actuation); got {domain!r}"
         )
-    count = subset_count(len(cand), int(max_actuated))
+    count = subset_count(len(cand), kmax)
     if count > MAX_SUBSETS:
         fits = max(k for k in range(1, top + 1) if subset_count(len(cand), k) <= MAX_SUBSETS)
         raise ConfigurationError(
-            f"{len(cand)} candidate joints with up to {max_actuated} actuated give {count} "
+            f"{len(cand)} candidate joints with up to {kmax} actuated give {count} "
             f"subsets, more than the cap of {MAX_SUBSETS}: pass max_actuated={fits} "
             f"({subset_count(len(cand), fits)} subsets) or fewer candidates=[...]"
         )
     choices = tuple(
         _choice(base, subset, samples, seed, domain)
-        for k in range(1, int(max_actuated) + 1)
+        for k in range(1, kmax + 1)
         for subset in itertools.combinations(cand, k)
     )
-    return ActuationTable(base.name, joints, cand, int(max_actuated), samples, seed, choices)
+    return ActuationTable(base.name, joints, cand, kmax, samples, seed, choices)

@@ -68,7 +68,6 @@ MAX_GRID_POINTS = 100_000
 BASIN_TOLERANCE = 1e-3
 _SYMBOL = {"converged": "o", "unsettled": "u", "diverged": "x", "stopped": "s"}
 _BLOWUP = ("diverged", "nan")
-_STOPPED = ("singular_gain", "left_domain", "integration_failed", "error")
 
 
 def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
@@ -81,17 +80,6 @@ def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
     if status in _BLOWUP:
         return "diverged"
     return "stopped"
-
-
-def _as_matrix(x: object, what: str, cols: int | None = None) -> np.ndarray:
-    try:
-        arr = np.array(x, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.80}") from exc
-    if arr.ndim != 2 or (cols is not None and arr.shape[1] != cols):
-        want = f"(N, {cols})" if cols is not None else "(N, n)"
-        raise ConfigurationError(f"{what} has shape {arr.shape}; expected {want}")
-    return arr
 
 
 # ---------------------------------------------------------------------------- result
@@ -142,36 +130,9 @@ class BasinMap(Result):
                 f"BasinMap.controller must be a str (BasinMap is made by pp.basin_map), got "
                 f"{self.controller!r:.60}"
             )
-        q0 = _as_matrix(self.q0, "BasinMap.q0")
-        N, n = q0.shape
-        v0 = _as_matrix(self.v0, "BasinMap.v0", n)
-        if v0.shape[0] != N:
-            raise ConfigurationError(f"BasinMap.v0 has {v0.shape[0]} rows; expected {N}")
-        for name in ("outcome", "status"):
-            val = getattr(self, name)
-            if (
-                not isinstance(val, (tuple, list))
-                or len(val) != N
-                or not all(isinstance(x, str) for x in val)
-            ):
-                raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {val!r:.60}")
-        bad = [x for x in self.outcome if x not in BASIN_OUTCOMES]
-        if bad:
-            raise ConfigurationError(
-                f"BasinMap.outcome has {bad[0]!r}; accepted: {', '.join(BASIN_OUTCOMES)}"
-            )
-        err = np.array(_as_matrix([self.error], "BasinMap.error")[0])
-        qs = np.array(_as_matrix([self.q_star], "BasinMap.q_star", n)[0])
-        for name, val in (("t_final", self.t_final), ("tolerance", self.tolerance)):
-            if (
-                isinstance(val, bool)
-                or not isinstance(val, (int, float, np.floating))
-                or not (math.isfinite(float(val)) and float(val) > 0)
-            ):
-                raise ConfigurationError(f"BasinMap.{name} must be a number > 0, got {val!r}")
-        if err.shape != (N,):
-            raise ConfigurationError(f"BasinMap.error has {err.size} entries; expected {N}")
-        for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
+        # made by basin_map from checked runs: stored read-only, the outcomes as tuples
+        for key in ("q_star", "q0", "v0", "error"):
+            arr = np.array(getattr(self, key), dtype=float)
             arr.setflags(write=False)
             object.__setattr__(self, key, arr)
         object.__setattr__(self, "outcome", tuple(self.outcome))
@@ -216,10 +177,6 @@ class BasinMap(Result):
     def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per point: ``q0[joint]``, ``v0[joint]``,
         ``outcome``, ``status``, ``error``."""
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise ImportError("BasinMap.to_pandas() needs pandas: pip install pandas") from exc
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
         cols: dict[str, object] = {}
         for key, arr in (("q0", self.q0), ("v0", self.v0)):
@@ -345,8 +302,6 @@ def grid_states(
                 raise ActuationError(f"grid names unknown coordinate {key!r:.40}", names)
             axes.append(key)
             values.append(_axis_values(key, vals))
-        if len(axes) == 2 and axes[0] == axes[1]:  # pragma: no cover - dict keys are unique
-            raise ConfigurationError("grid names the same coordinate twice")
         count = math.prod(len(v) for v in values)
         if count > MAX_GRID_POINTS:
             raise ConfigurationError(
@@ -362,7 +317,12 @@ def grid_states(
             f"grid must be a dict {{joint: values}} over one or two of {names} or an (N, "
             f"{robot.n}) array of configurations, got {grid!r:.80}"
         )
-    q0 = _as_matrix(grid, "grid", robot.n)
+    try:
+        q0 = np.array(grid, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"grid must be an array of numbers, got {grid!r:.80}") from exc
+    if q0.ndim != 2 or q0.shape[1] != robot.n:
+        raise ConfigurationError(f"grid has shape {q0.shape}; expected (N, {robot.n})")
     if not 1 <= q0.shape[0] <= MAX_GRID_POINTS:
         raise ConfigurationError(
             f"grid has {q0.shape[0]} configurations; expected 1 to {MAX_GRID_POINTS}"

@@ -25,7 +25,7 @@ import logging
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, TypedDict, cast
 
 import numpy as np
@@ -109,16 +109,8 @@ def _number(
     open_low: bool = True,
     unit: str = "",
 ) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        raise ConfigurationError(f"Scenarios.{name} must be a number {unit}, got {value!r:.60}")
-    try:
-        val = float(value)
-    except OverflowError as exc:
-        raise ConfigurationError(
-            f"Scenarios.{name} must be a finite number, got a huge int"
-        ) from exc
-    ok = (val > low if open_low else val >= low) and val < high and math.isfinite(val)
-    if not ok:
+    val = validation.real(f"Scenarios.{name}", value, f"a number {unit}")
+    if not ((val > low if open_low else val >= low) and val < high and math.isfinite(val)):
         bracket = "(" if open_low else "["
         raise ConfigurationError(
             f"Scenarios.{name} must be in {bracket}{low:g}, {high:g}) {unit}, got {value!r}"
@@ -222,13 +214,10 @@ class Scenarios:
         # an int, a Generator (drawn from once, here) or a SeedSequence: stored as the int
         # it stands for, so that the scenarios (and a comparison's to_dict) replay exactly
         object.__setattr__(self, "seed", validation.seed(self.seed, "Scenarios.seed"))
-        if (
-            isinstance(self.n_jobs, bool)
-            or not isinstance(self.n_jobs, (int, np.integer))
-            or self.n_jobs == 0
-        ):
+        jobs = self.n_jobs
+        if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
             raise ConfigurationError(
-                f"Scenarios.n_jobs must be a nonzero integer, got {self.n_jobs!r:.40}"
+                f"Scenarios.n_jobs must be a nonzero integer, got {jobs!r:.40}"
             )
         if self.noise is not None:
             try:
@@ -274,8 +263,6 @@ def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
     follow from them, the lengths and the equilibrium torques all change. For any other
     robot every link's mass and inertia tensor in its URDF is scaled instead (lengths kept).
     """
-    from dataclasses import fields
-
     if not error:
         return []
     out = []
@@ -431,10 +418,6 @@ class Comparison(Result):
 
     def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per controller (index ``controller``)."""
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise ImportError("Comparison.to_pandas() needs pandas: pip install pandas") from exc
         recs = []
         for r in self.rows:
             rec: dict[str, object] = {
@@ -582,26 +565,24 @@ def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns
         keep_trajectories=True,
         n_jobs=sc.n_jobs,
     )
-    err = np.abs(runs.final_error).max(axis=1)
     assert runs.trajectories is not None  # keep_trajectories=True
-    ok = [_converged(t, sc.tolerance) for t in runs.trajectories]
+    good = np.array([_converged(t, sc.tolerance) for t in runs.trajectories], dtype=bool)
+    err = np.abs(runs.final_error).max(axis=1)
     q_star = np.asarray(ctrl.q_star, dtype=float)
-    good = np.array(ok, dtype=bool)
+    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
     # without a converged run no transient is measured: only the final error says what
     # happened (NaN when every run raised, inf when some converged and others raised)
-    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
-    some = bool(good.any())
+    some, nan = bool(good.any()), math.nan
+    final = float(np.nanmax(err)) if np.any(np.isfinite(err)) else (math.inf if some else nan)
     return {
-        "settling_time": float(np.max(runs.settling_time[good])) if some else math.nan,
-        "overshoot": float(max(_overshoot(t, q_star) for t in trajs)) if some else math.nan,
+        "settling_time": float(np.max(runs.settling_time[good])) if some else nan,
+        "overshoot": max((_overshoot(t, q_star) for t in trajs), default=nan),
         "peak_torque": np.max(runs.peak_torque[good], axis=0)
         if some
-        else np.full(ctrl.robot.m, np.nan),
-        "final_error": float(np.nanmax(err))
-        if np.any(np.isfinite(err))
-        else (math.inf if some else math.nan),
+        else np.full(ctrl.robot.m, nan),
+        "final_error": final,
         "nominal_converged": int(good.sum()),
-        "nominal_runs": len(ok),
+        "nominal_runs": len(good),
     }
 
 
@@ -609,7 +590,6 @@ def _perturbations(
     robot: RobotLike, sc: Scenarios, limit: np.ndarray | None
 ) -> list[tuple[str, str, _Options]]:
     """(kind, label, simulate keywords) of each robustness run per nominal start."""
-    out: list[tuple[str, str, _Options]] = []
     if sc.plants is not None:
         plants = [(str(i), plant) for i, plant in enumerate(sc.plants)]
     elif isinstance(robot, Robot):
@@ -621,47 +601,33 @@ def _perturbations(
         )
     else:
         plants = []
-    for label, plant in plants:
-        out.append(("model", f"plant {label}", {"plant": plant}))
+    out: list[tuple[str, str, _Options]] = [
+        ("model", f"plant {label}", {"plant": plant}) for label, plant in plants
+    ]
     if sc.noise is not None and np.any(np.asarray(sc.noise, dtype=float) > 0):
         noise = sc.noise if np.ndim(sc.noise) == 0 else tuple(np.ravel(sc.noise).tolist())
-        out.append(
-            (
-                "noise",
-                f"noise {noise}",
-                {"feedback": Feedback(control_period=sc.control_period, measurement_noise=noise)},
-            )
-        )
+        feedback = Feedback(control_period=sc.control_period, measurement_noise=noise)
+        out.append(("noise", f"noise {noise}", {"feedback": feedback}))
     if limit is not None:
-        out.append(
-            (
-                "saturation",
-                "torque limit " + np.array2string(limit, precision=4),
-                {"torque_limits": limit},
-            )
-        )
+        label = "torque limit " + np.array2string(limit, precision=4)
+        out.append(("saturation", label, {"torque_limits": limit}))
     return out
 
 
 def _robust(
     ctrl: Controller, sc: Scenarios, perts: list[tuple[str, str, _Options]], t_final: float
 ) -> tuple[list[str], list[str], list[bool]]:
-    kinds, labels, options, q0s = [], [], [], []
-    for i, q0 in enumerate(sc.q0):
-        for kind, label, kw in perts:
-            kinds.append(kind)
-            labels.append(f"q0[{i}], {label}")
-            options.append(dict(kw))
-            q0s.append(q0)
-    if not q0s:
+    runs_of = [(i, kind, label, kw) for i in range(len(sc.q0)) for kind, label, kw in perts]
+    if not runs_of:
         return [], [], []
-    seeds = np.random.SeedSequence(sc.seed).spawn(len(q0s))
-    for opt, s in zip(options, seeds, strict=True):
-        if "feedback" in opt:  # the noisy runs
-            opt["seed"] = int(s.generate_state(1)[0])
+    seeds = np.random.SeedSequence(sc.seed).spawn(len(runs_of))
+    options = [  # the noisy runs get a seed each
+        {**kw, "seed": int(s.generate_state(1)[0])} if "feedback" in kw else dict(kw)
+        for (*_, kw), s in zip(runs_of, seeds, strict=True)
+    ]
     runs = simulate_many(
         ctrl,
-        np.array(q0s),
+        sc.q0[[i for i, *_ in runs_of]],
         options=options,
         t_final=t_final,
         solver=Solver(n_out=101),
@@ -670,7 +636,7 @@ def _robust(
     )
     assert runs.trajectories is not None  # keep_trajectories=True
     ok = [_converged(t, sc.robust_tolerance) for t in runs.trajectories]
-    return kinds, labels, ok
+    return [r[1] for r in runs_of], [f"q0[{i}], {label}" for i, _, label, _ in runs_of], ok
 
 
 def _row(

@@ -25,7 +25,9 @@ function of the nonlinear closed loop near q*.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -90,13 +92,10 @@ def _weight(name: str, value: ArrayLike, size: int, strict: bool) -> np.ndarray:
         asym = float(np.abs(arr - arr.T).max())
         raise GainError(f"weight {name} must be symmetric (max |{name} - {name}^T| = {asym:.3g})")
     arr = 0.5 * (arr + arr.T)
-    w = np.linalg.eigvalsh(arr)
-    if strict and w[0] <= 1e-14 * scale:
-        raise GainError(f"weight {name} must be positive definite (smallest eigenvalue {w[0]:.3g})")
-    if not strict and w[0] < -1e-12 * scale:
-        raise GainError(
-            f"weight {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
-        )
+    w = float(np.linalg.eigvalsh(arr)[0])
+    if w <= 1e-14 * scale if strict else w < -1e-12 * scale:
+        kind = "positive definite" if strict else "positive semi-definite"
+        raise GainError(f"weight {name} must be {kind} (smallest eigenvalue {w:.3g})")
     arr.setflags(write=False)
     return arr
 
@@ -118,11 +117,8 @@ def bryson_weights(
     n, m = robot.n, robot.m
     parts = []
     for name, val, size in (("q_max", q_max, n), ("v_max", v_max, n), ("tau_max", tau_max, m)):
-        arr = (
-            np.broadcast_to(np.asarray(val, dtype=float), (size,))
-            if np.ndim(val) == 0
-            else (np.asarray(val, dtype=float))
-        )
+        arr = np.asarray(val, dtype=float)
+        arr = np.full(size, arr) if arr.ndim == 0 else arr
         if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             raise ConfigurationError(
                 f"{name} = {val!r}: expected a positive scalar or {size} positive numbers"
@@ -148,7 +144,8 @@ def _check_stabilisable(lin: Linearization, Q: np.ndarray) -> None:
     for lam in np.linalg.eigvals(A):
         if lam.real < -AXIS_TOLERANCE * scale:
             continue
-        U, sv, _ = np.linalg.svd(np.hstack([A - lam * np.eye(N), B]))
+        shifted = A - lam * np.eye(N)
+        U, sv, _ = np.linalg.svd(np.hstack([shifted, B]))
         if sv[-1] <= RANK_TOLERANCE * scale:
             states = _dominant_states(U[:, -1], lin.state_names)
             raise UnstabilisableError(
@@ -159,10 +156,8 @@ def _check_stabilisable(lin: Linearization, Q: np.ndarray) -> None:
                 lam,
                 states,
             )
-        if abs(lam.real) > AXIS_TOLERANCE * scale:
-            continue
-        _, sv, Vh = np.linalg.svd(np.vstack([A - lam * np.eye(N), Qh]))
-        if sv[-1] <= RANK_TOLERANCE * scale:
+        _, sv, Vh = np.linalg.svd(np.vstack([shifted, Qh]))
+        if abs(lam.real) <= AXIS_TOLERANCE * scale and sv[-1] <= RANK_TOLERANCE * scale:
             states = _dominant_states(Vh[-1].conj(), lin.state_names)
             raise UnstabilisableError(
                 f"weight Q does not see the mode with eigenvalue {_fmt(lam)} on the imaginary "
@@ -225,13 +220,12 @@ class LQR:
         R: ArrayLike | None = None,
     ) -> None:
         lin = linearize(robot, q_star)
-        n, m = robot.n, robot.m
         self.robot = robot
         self.linearization = lin
         self.q_star = lin.q_star
         self.tau_star = lin.tau_star
-        self.Q = _weight("Q", 1.0 if Q is None else Q, 2 * n, strict=False)
-        self.R = _weight("R", 1.0 if R is None else R, m, strict=True)
+        self.Q = _weight("Q", 1.0 if Q is None else Q, 2 * robot.n, strict=False)
+        self.R = _weight("R", 1.0 if R is None else R, robot.m, strict=True)
         _check_stabilisable(lin, self.Q)
         try:
             P = _linalg.solve_continuous_are(lin.A, lin.B, self.Q, self.R)
@@ -239,19 +233,14 @@ class LQR:
             raise GainError(
                 f"the Riccati equation has no stabilising solution for these weights: {exc}"
             ) from exc
-        P = 0.5 * (P + P.T)
-        K = np.linalg.solve(self.R, lin.B.T @ P)
-        P.setflags(write=False)
-        K.setflags(write=False)
-        self.P, self.K = P, K
-        self._x_star = lin.x_star
+        self.P = 0.5 * (P + P.T)
+        self.K = np.linalg.solve(self.R, lin.B.T @ self.P)
+        for a in (self.P, self.K):
+            a.setflags(write=False)
 
     def __getstate__(self) -> dict[str, object]:
         # the compiled-law caches (a closure over the robot's data) are rebuilt on first use
-        state = dict(self.__dict__)
-        for key in _CACHES:
-            state.pop(key, None)
-        return state
+        return {k: v for k, v in self.__dict__.items() if k not in _CACHES}
 
     def __repr__(self) -> str:
         return (
@@ -282,9 +271,9 @@ class LQR:
         finite float64 vectors (n,). The same numbers as :meth:`control` (the compiled law,
         :func:`pidpbc_pin.law.lqr_torque`, or :meth:`control` itself in a subclass that
         overrides the law); the empty state rate is a shared read-only array."""
-        if not self._plain_law:
+        if not self._plain:
             return self.control(q, v, xi)
-        return law.lqr_torque(np.concatenate((q, v)), self._kernel_pack()), _NO_STATE
+        return law.lqr_torque(np.concatenate((q, v)), self._pack), _NO_STATE
 
     def with_setpoint(self, q_star: ArrayLike) -> LQR:
         """The LQR with the same weights at another equilibrium (linearisation and CARE
@@ -313,7 +302,7 @@ class LQR:
             return self.tau_star - self.K @ self.error(q, v)
         robot = self.robot
         x = np.concatenate((robot.check_vector(q), robot.check_vector(v, "v")))
-        return law.lqr_torque(x, self._kernel_pack())
+        return law.lqr_torque(x, self._pack)
 
     def poles(self) -> np.ndarray:
         """Eigenvalues of A - B K [1/s], by decreasing real part."""
@@ -328,17 +317,12 @@ class LQR:
     def closed_loop(self) -> Linearization:
         """The linear closed loop A - B K (B: a torque disturbance at the actuators)."""
         lin = self.linearization
-        return Linearization(
-            lin.A - lin.B @ self.K,
-            lin.B,
-            lin.state_names,
-            lin.input_names,
-            lin.q_star,
-            lin.tau_star,
-            lin.x_star,
-            None,
-            (),
-            f"LQR closed loop on {self.robot.name!r}",
+        return replace(
+            lin,
+            A=lin.A - lin.B @ self.K,
+            invariant=None,
+            invariant_states=(),
+            description=f"LQR closed loop on {self.robot.name!r}",
         )
 
     # ------------------------------------------------------------------ Lyapunov function
@@ -384,37 +368,28 @@ class LQR:
         the field is all of it: torque limits, disturbances and damping are the plant's,
         and there the engine does not take the field.
         """
-        field = self.__dict__.get("_field", False)
-        if field is False:
-            field = self.__dict__["_field"] = self._make_field()
-        return field
+        return self._field
 
-    @property
-    def _plain_law(self) -> bool:
-        plain = self.__dict__.get("_plain")
-        if plain is None:
-            cls = type(self)
-            plain = all(getattr(cls, k) is getattr(LQR, k) for k in _LAW_MEMBERS)
-            self.__dict__["_plain"] = plain
-        return bool(plain)
+    @functools.cached_property
+    def _plain(self) -> bool:
+        """Whether the class keeps the LQR's own law (no member of it overridden)."""
+        cls = type(self)
+        return all(getattr(cls, k) is getattr(LQR, k) for k in _LAW_MEMBERS)
 
-    def _kernel_pack(self) -> np.ndarray:
-        """The parameters of the compiled law (:func:`pidpbc_pin.law.pack_lqr`), cached; the
-        law compiled (:func:`pidpbc_pin.law.load`)."""
-        pack = self.__dict__.get("_pack")
-        if pack is None:
-            law.load()
-            r = self.robot
-            pack = law.pack_lqr(r.s, r.velocity_index, self.tau_star, self.q_star, self.K)
-            self.__dict__["_pack"] = pack
-        return pack
+    @functools.cached_property
+    def _pack(self) -> np.ndarray:
+        """The parameters of the compiled law (:func:`pidpbc_pin.law.pack_lqr`); the law
+        compiled (:func:`pidpbc_pin.law.load`)."""
+        law.load()
+        r = self.robot
+        return law.pack_lqr(r.s, r.velocity_index, self.tau_star, self.q_star, self.K)
 
-    def _make_field(self) -> _Field | None:
+    @functools.cached_property
+    def _field(self) -> _Field | None:
         robot = self.robot
-        if robot.has_continuous_joints or robot.has_springs or not self._plain_law:
+        if robot.has_continuous_joints or robot.has_springs or not self._plain:
             return None
-        pack = self._kernel_pack()
-        return _kernels.pinocchio_field(robot, law.lqr_field, pack, many=law.lqr_field_many)
+        return _kernels.pinocchio_field(robot, law.lqr_field, self._pack, many=law.lqr_field_many)
 
     def to_iosystem(self, name: str | None = None) -> NonlinearIOSystem:
         """The static feedback as a ``control.NonlinearIOSystem``

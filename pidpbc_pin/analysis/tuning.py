@@ -31,13 +31,14 @@ from __future__ import annotations
 import functools
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _progress, validation
+from .._lazy import LazyModule
 from ..assumptions import AssumptionReport, check_assumptions, energy_scale
 from ..controller import PIDPBC, GainReport, Gains
 from ..errors import ConfigurationError, GainError, PidPbcError
@@ -63,6 +64,11 @@ from .tune_ida import IdaTuningResult, tune_idapbc
 
 #: A gain as :class:`~pidpbc_pin.Gains` holds it: a number or an (m, m) matrix.
 GainValue = float | np.ndarray
+#: The gains' names, in the order of :class:`~pidpbc_pin.Gains`.
+_GAIN_NAMES = ("ke", "ka", "ku", "KP", "KI", "KD")
+
+#: scipy.optimize, loaded with the first search
+_optimize = LazyModule("scipy.optimize")
 
 __all__ = [
     "DomainSearch",
@@ -90,6 +96,10 @@ _MIX_TERMS = ("decay", "region", "torque")
 MIX_EVALUATIONS = 40
 #: The methods of :func:`tune_gains`.
 METHODS = ("pidpbc", "idapbc")
+
+
+def _vec(x: ArrayLike, precision: int = 4) -> str:
+    return np.array2string(np.asarray(x), precision=precision, separator=", ")
 
 
 # ---------------------------------------------------------------------------- nominal run
@@ -120,10 +130,8 @@ class NominalRun(Result):
 
     def _lines(self) -> list[str]:
         return [
-            "  from rest at q0 = "
-            + np.array2string(self.q0, precision=4, separator=", ")
-            + f" for {self.t_final:g} s: {self.status}",
-            "  peak |tau| = " + np.array2string(self.peak_torque, precision=4, separator=", "),
+            f"  from rest at q0 = {_vec(self.q0)} for {self.t_final:g} s: {self.status}",
+            f"  peak |tau| = {_vec(self.peak_torque)}",
             f"  final error max |q - q*| = {self.final_error:.3g} [rad]/[m]",
         ]
 
@@ -131,7 +139,7 @@ class NominalRun(Result):
         return [
             repr(self.robot_name),
             f"status={self.status!r}",
-            "peak_torque=" + np.array2string(self.peak_torque, precision=4, separator=", "),
+            f"peak_torque={_vec(self.peak_torque)}",
             f"final_error={self.final_error:.3g}",
         ]
 
@@ -198,16 +206,9 @@ def _nominal_start(region: RegionEstimate, q_star: np.ndarray, step: float) -> n
     d = (region.extent[1] - q_star) if region.extent is not None else (hi - lo) / 2.0
     if not np.any(np.abs(d) > 0):
         d = (hi - lo) / 2.0
-    t_in, t_out = 0.0, 1.0
-    if region.contains(q_star + d):
-        t_in = 1.0
-    else:
-        for _ in range(30):
-            t = 0.5 * (t_in + t_out)
-            if region.contains(q_star + t * d):
-                t_in = t
-            else:
-                t_out = t
+    t_in = 1.0
+    if not region.contains(q_star + d):
+        t_in = _bisect(lambda t: region.contains(q_star + t * d), 0.0, 1.0, 30)[0]
     return np.clip(q_star + step * t_in * d, lo, hi)
 
 
@@ -280,11 +281,15 @@ class TuningResult(Result):
 
     # -------------------------------------------------------------- Result hooks
     def _title(self) -> str:
-        return f"Tuned PID-PBC gains for {self.robot_name!r} at q* = " + np.array2string(
-            self.controller.q_star, precision=4, separator=", "
-        )
+        return f"Tuned PID-PBC gains for {self.robot_name!r} at q* = {_vec(self.controller.q_star)}"
 
     def _lines(self) -> list[str]:
+        peak = "-" if self.peak_torque is None else _vec(self.peak_torque)
+        limit = (
+            " (no limit)"
+            if self.torque_limit is None
+            else f" within the limit {_vec(self.torque_limit)}"
+        )
         lines = [
             f"  gains        {_gains_repr(self.gains)}",
             f"  signs        (ke, ka, ku) = {self.sign_pattern}; Lemma 1 sign condition: "
@@ -295,22 +300,9 @@ class TuningResult(Result):
             f"{domain_text(self.coordinate_names, self.domain)}",
             f"  region       level {self.region.level:.4g} of H_d, bound by "
             f"{self.region.binding}; {self.region.fraction:.1%} of the domain's samples at rest",
-            "  torque       peak |tau| over the region "
-            + (
-                "-"
-                if self.peak_torque is None
-                else np.array2string(self.peak_torque, precision=4, separator=", ")
-            )
-            + (
-                " (no limit)"
-                if self.torque_limit is None
-                else " within the limit "
-                + np.array2string(self.torque_limit, precision=4, separator=", ")
-            ),
-            "  nominal run  from rest at q0 = "
-            + np.array2string(self.nominal.q0, precision=3, separator=", ")
-            + f": {self.nominal.status}, peak |tau| = "
-            + np.array2string(self.nominal.peak_torque, precision=4, separator=", "),
+            f"  torque       peak |tau| over the region {peak}{limit}",
+            f"  nominal run  from rest at q0 = {_vec(self.nominal.q0, 3)}: "
+            f"{self.nominal.status}, peak |tau| = {_vec(self.nominal.peak_torque)}",
             f"  search       objective {self.objective!r} = {self.value:.4g}; "
             f"{self.evaluations} evaluations in {self.wall_time:.2f} s",
         ]
@@ -344,7 +336,7 @@ class TuningResult(Result):
         return {
             **evidence(self.samples, self.seed, self.domain),
             "q_star": self.controller.q_star,
-            "gains": {k: getattr(g, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")},
+            "gains": fields_of(g, *_GAIN_NAMES),
             "decay_rate": self.decay_rate,
             "poles": {"real": self.poles.real, "imag": self.poles.imag},
             **fields_of(self, "objective", "value", "sign_pattern", "lemma1", "notes"),
@@ -365,10 +357,7 @@ def _gains_repr(g: Gains) -> str:
             return "diag(" + ", ".join(f"{v:.4g}" for v in np.diag(a)) + ")"
         return np.array2string(a, precision=4)
 
-    return (
-        f"ke={fmt(g.ke)}, ka={fmt(g.ka)}, ku={fmt(g.ku)}, KP={fmt(g.KP)}, "
-        f"KI={fmt(g.KI)}, KD={fmt(g.KD)}"
-    )
+    return ", ".join(f"{k}={fmt(getattr(g, k))}" for k in _GAIN_NAMES)
 
 
 def gains_text(gains: Gains) -> str:
@@ -379,7 +368,7 @@ def gains_text(gains: Gains) -> str:
         ConfigurationError: a matrix gain (the CLI syntax takes scalars only).
     """
     parts = []
-    for name in ("ke", "ka", "ku", "KP", "KI", "KD"):
+    for name in _GAIN_NAMES:
         a = np.asarray(getattr(gains, name), dtype=float)
         if a.ndim != 0:
             d = np.diag(a)
@@ -399,84 +388,75 @@ _INFEASIBLE = 1e6
 
 @dataclass(frozen=True)
 class _Problem:
-    """Everything the objective needs, fixed before the search."""
+    """Everything the objective needs, fixed before the search, on the box ``bank_box``;
+    the samples are drawn on first use. ``probe``: a feasibility probe of the domain search
+    (A5 and A7 only: the bank without potentials)."""
 
     robot: Robot
     q_star: np.ndarray
     cancel: bool
     report: AssumptionReport
-    bank: _Bank  # the samples of the gain conditions
-    boundary: _Bank  # samples of the domain's faces (q* alone in a probe)
-    star: _Bank  # q* alone
-    Hu_star: np.ndarray  # Hessian of V_u at q_u*, (s, s)
-    det_margin: float
-    diagonal: bool
-    objective: str
     bank_box: tuple[np.ndarray, np.ndarray]  # the domain of the samples
     samples: int
     seed: int
-    limit: np.ndarray | None = None  # torque bound (m,) or None
-    torque: _TorqueBank | None = None  # torque along velocity rays at the bank's samples
+    det_margin: float
+    diagonal: bool
+    objective: str
+    limit: np.ndarray | None  # torque bound (m,) or None
+    patterns: list[tuple[float, float]]  # the sign patterns (k_a, sign k_u) searched
+    maxiter: int  # differential evolution's budget
+    popsize: int
+    probe: bool = False
+
+    @property
+    def dims(self) -> int:
+        """Number of log-magnitudes searched: |k_u| and K_P, K_I, K_D (scalars or diagonals)."""
+        return 1 + 3 * (self.robot.m if self.diagonal else 1)
+
+    @functools.cached_property
+    def bank(self) -> _Bank:
+        """The samples of the gain conditions: those of PIDPBC.check_gains(samples, box, seed)."""
+        lo, hi = self.bank_box
+        qs = np.random.default_rng(self.seed).uniform(lo, hi, size=(self.samples, self.robot.n))
+        return _Bank(self.robot, qs, None if self.probe else self.q_star)
+
+    @functools.cached_property
+    def boundary(self) -> _Bank:
+        """Samples of the domain's faces."""
+        nb = max(4 * self.robot.n, self.samples // 4)
+        qb, _ = _boundary_samples(np.random.default_rng([self.seed, 1]), *self.bank_box, nb)
+        return _Bank(self.robot, qb, self.q_star)
+
+    @functools.cached_property
+    def star(self) -> _Bank:
+        """q* alone."""
+        return _Bank(self.robot, self.q_star[None, :], self.q_star)
+
+    @functools.cached_property
+    def Hu_star(self) -> np.ndarray:
+        """Hessian of V_u at q_u*, (s, s)."""
+        return self.robot.potential_hessian(self.q_star)[: self.robot.s, : self.robot.s]
+
+    @functools.cached_property
+    def torque(self) -> _TorqueBank | None:
+        """Torque along a seeded velocity ray at each of the bank's samples (with a limit)."""
+        if self.limit is None:
+            return None
+        ws = _unit_directions(np.random.default_rng([self.seed, 3]), self.samples, self.robot.n)
+        return _TorqueBank(self.robot, self.bank, ws, self.cancel, self.q_star)
 
 
-def _problem(
-    robot: Robot,
-    q_star: np.ndarray,
-    cancel: bool,
-    report: AssumptionReport,
-    box: tuple[np.ndarray, np.ndarray],
-    samples: int,
-    seed: int,
-    det_margin: float,
-    diagonal: bool,
-    objective: str,
-    limit: np.ndarray | None = None,
-    probe: bool = False,
-) -> _Problem:
-    """The search's fixed data on a box. ``probe``: for a feasibility probe of the domain
-    search (A5 and A7 only: no potentials, no boundary, no torque)."""
-    lo, hi = box
-    n = robot.n
-    # the same samples as PIDPBC.check_gains(samples, box, seed)
-    qs = np.random.default_rng(seed).uniform(lo, hi, size=(samples, n))
-    star = _Bank(robot, q_star[None, :], q_star)
-    bank = _Bank(robot, qs, None if probe else q_star)
-    boundary, torque = star, None
-    if not probe:
-        nb = max(4 * n, samples // 4)
-        qb, _ = _boundary_samples(np.random.default_rng([seed, 1]), lo, hi, nb)
-        boundary = _Bank(robot, qb, q_star)
-        ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
-        torque = None if limit is None else _TorqueBank(robot, bank, ws, cancel, q_star)
-    Hu_star = robot.potential_hessian(q_star)[: robot.s, : robot.s]
-    return _Problem(
-        robot, q_star, cancel, report, bank, boundary, star, Hu_star, det_margin, diagonal,
-        objective, box, samples, seed, limit, torque,
-    )  # fmt: skip
-
-
-def _unpack(x: np.ndarray, ka: float, sku: float, m: int, diagonal: bool) -> Gains:
+def _unpack(x: np.ndarray, ka: float, sku: float, diagonal: bool) -> Gains:
     """Gains (k_e = 1, k_a = +-1) from the log10-magnitudes x = (|k_u|, K_P, K_I, K_D)."""
-    k = m if diagonal else 1
-
-    def mat(v: np.ndarray) -> GainValue:
-        return np.diag(10.0**v) if diagonal else float(10.0 ** v[0])
-
-    return Gains(
-        ke=1.0,
-        ka=ka,
-        ku=float(sku * 10.0 ** x[0]),
-        KP=mat(x[1 : 1 + k]),
-        KI=mat(x[1 + k : 1 + 2 * k]),
-        KD=mat(x[1 + 2 * k : 1 + 3 * k]),
-    )
+    KP, KI, KD = (np.diag(10.0**v) if diagonal else float(10.0 ** v[0]) for v in np.split(x[1:], 3))
+    return Gains(ke=1.0, ka=ka, ku=float(sku * 10.0 ** x[0]), KP=KP, KI=KI, KD=KD)
 
 
 #: The tuner's constraints: name -> (margin, worst sample or None); each margin must be >= 0.
 _Margins = dict[str, tuple[float, np.ndarray | None]]
 
 
-def _margins(p: _Problem, g: Gains) -> dict[str, tuple[float, np.ndarray | None]]:
+def _margins(p: _Problem, g: Gains) -> _Margins:
     """The tuner's constraints for gains g as (margin, worst sample): each margin must be
     >= 0. A5: min det K(q_u)/det K(q_u*) - det_margin; A7: min eig(M_d)/max eig(M_d) -
     TUNE_MD_FLOOR on the samples, and the same for the Hessian of V_d at q*."""
@@ -484,9 +464,7 @@ def _margins(p: _Problem, g: Gains) -> dict[str, tuple[float, np.ndarray | None]
     _, KI, KD = g.matrices(m)
     d_star = float(p.star.gain(g, KD)[1][0])
     ratio = _hessian_ratio(p.star.X[0], p.Hu_star, g, KI)
-    out: dict[str, tuple[float, np.ndarray | None]] = {
-        "hessian": (ratio - TUNE_HESSIAN_FLOOR, p.q_star),
-    }
+    out: _Margins = {"hessian": (ratio - TUNE_HESSIAN_FLOOR, p.q_star)}
     if not abs(d_star) > 1e-9 * abs(g.ke) ** m:
         out["A5"] = (-1.0, p.q_star)
         return out
@@ -498,7 +476,7 @@ def _margins(p: _Problem, g: Gains) -> dict[str, tuple[float, np.ndarray | None]
     return out
 
 
-def _violation(margins: Mapping[str, tuple[float, np.ndarray | None]]) -> float:
+def _violation(margins: _Margins) -> float:
     return float(sum(max(0.0, -v) for v, _ in margins.values()))
 
 
@@ -554,20 +532,23 @@ class _Objective:
         self.least: tuple[float, Gains, _Margins] | None = None  # least-violating
         self._cache: dict[bytes, float] = {}
 
+    def stop(self, intermediate_result: object) -> None:
+        """Differential evolution's callback (scipy's form): stops it, by StopIteration, once
+        a feasible candidate was found."""
+        if self.found is not None:
+            raise StopIteration
+
     def gains(self, x: np.ndarray) -> Gains:
-        return _unpack(
-            np.asarray(x, dtype=float), self.ka, self.sku, self.p.robot.m, self.p.diagonal
-        )
+        return _unpack(np.asarray(x, dtype=float), self.ka, self.sku, self.p.diagonal)
 
     def __call__(self, x: np.ndarray) -> float:
-        key = np.asarray(x, dtype=float).tobytes()
-        if key in self._cache:
-            return self._cache[key]
-        self.evaluations += 1
-        _progress.advance()
-        val = self._evaluate(np.asarray(x, dtype=float))
-        self._cache[key] = val
-        return val
+        x = np.asarray(x, dtype=float)
+        key = x.tobytes()
+        if key not in self._cache:
+            self.evaluations += 1
+            _progress.advance()
+            self._cache[key] = self._evaluate(x)
+        return self._cache[key]
 
     def _evaluate(self, x: np.ndarray) -> float:
         p = self.p
@@ -594,24 +575,18 @@ class _Objective:
             fraction, kept = _limited_region(p, g)
             return -(rate * (fraction + kept / p.samples))
         if p.objective == "region":
-            if p.torque is not None:
-                fraction = _limited_region(p, g)[0]
-            else:
-                fraction = _region_fraction(p, g)
+            fraction = _limited_region(p, g)[0] if p.torque is not None else _region_fraction(p, g)
             return -(fraction + 1e-3 * rate / (1.0 + abs(rate)))
         return -rate
 
 
 def _bounds(dims: int) -> list[tuple[float, float]]:
     k = (dims - 1) // 3
-    names = ["ku"] + ["KP"] * k + ["KI"] * k + ["KD"] * k
-    return [LOG_BOUNDS[k] for k in names]
+    return [LOG_BOUNDS["ku"]] + [LOG_BOUNDS[name] for name in ("KP", "KI", "KD") for _ in range(k)]
 
 
 def _evolve(
     obj: _Objective,
-    dims: int,
-    seed: int,
     maxiter: int,
     popsize: int,
     x0: np.ndarray | None = None,
@@ -621,12 +596,10 @@ def _evolve(
     """Seeded differential evolution (Latin hypercube start, no polish) on the
     log-magnitudes; ``x0``, when given, replaces the first member of the initial
     population."""
-    from scipy.optimize import differential_evolution
-
-    res = differential_evolution(
+    res = _optimize.differential_evolution(
         obj,
-        _bounds(dims),
-        seed=seed,
+        _bounds(obj.p.dims),
+        seed=obj.p.seed,
         maxiter=maxiter,
         popsize=popsize,
         tol=tol,
@@ -639,24 +612,15 @@ def _evolve(
     return np.asarray(res.x), float(res.fun)
 
 
-def _search(
-    obj: _Objective,
-    dims: int,
-    seed: int,
-    maxiter: int,
-    popsize: int,
-    x0: np.ndarray | None = None,
-) -> tuple[np.ndarray, float]:
-    """:func:`_evolve`, then Nelder-Mead from its best."""
-    from scipy.optimize import minimize
-
-    x, f = _evolve(obj, dims, seed, maxiter, popsize, x0)
+def _search(obj: _Objective, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """:func:`_evolve` with the problem's budget, then Nelder-Mead from its best."""
+    x, f = _evolve(obj, obj.p.maxiter, obj.p.popsize, x0)
     if f < _INFEASIBLE:
-        nm = minimize(
+        nm = _optimize.minimize(
             obj,
             x,
             method="Nelder-Mead",
-            bounds=_bounds(dims),
+            bounds=_bounds(obj.p.dims),
             options={"maxfev": 30 * len(x), "xatol": 1e-4, "fatol": 1e-7},
         )
         if float(nm.fun) < f:
@@ -665,24 +629,16 @@ def _search(
 
 
 def _best(
-    p: _Problem,
-    patterns: list[tuple[float, float]],
-    mode: str,
-    dims: int,
-    seed: int,
-    maxiter: int,
-    popsize: int,
-    start: tuple[tuple[float, float], np.ndarray] | None,
+    p: _Problem, mode: str, start: tuple[tuple[float, float], np.ndarray] | None
 ) -> tuple[tuple[float, _Objective, np.ndarray] | None, list[_Objective]]:
     """The best feasible (value, objective, x) of a :func:`_search` per sign pattern (None
     when none is feasible), and the objectives; ``start``: (pattern, x0) to start from."""
     best: tuple[float, _Objective, np.ndarray] | None = None
     objs = []
-    for pattern in patterns:
+    for pattern in p.patterns:
         obj = _Objective(p, pattern[0], pattern[1], mode)
         objs.append(obj)
-        x0 = start[1] if start is not None and start[0] == pattern else None
-        x, f = _search(obj, dims, seed, maxiter, popsize, x0)
+        x, f = _search(obj, start[1] if start is not None and start[0] == pattern else None)
         if f < _INFEASIBLE and (best is None or f < best[0]):
             best = (f, obj, x)
     return best, objs
@@ -759,11 +715,7 @@ def _least_violating(
         return None
     _, g, marg = least
     name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
-    at = (
-        ""
-        if q is None
-        else " at q = " + np.array2string(np.asarray(q), precision=4, separator=", ")
-    )
+    at = "" if q is None else f" at q = {_vec(q)}"
     return g, name, val, q, at
 
 
@@ -783,7 +735,6 @@ def _infeasible(
         "A7": f"M_d(q_u) > 0: the best gains found still reach min eig/max eig "
         f"{val + TUNE_MD_FLOOR:.3g}{at}",
         "hessian": "an isolated minimum of V_d at q* (its Hessian stays indefinite)",
-        "distinct": "ka != ku",
     }[name]
     return GainError(
         f"no gains meet A5 and A7 on the domain {where}: the condition that fails is "
@@ -804,7 +755,7 @@ def _rounded(p: _Problem, g: Gains) -> Gains:
             return float(out) if a.ndim == 0 else out
 
         try:
-            h = g.replace(**{k: r(getattr(g, k)) for k in ("ke", "ka", "ku", "KP", "KI", "KD")})
+            h = g.replace(**{k: r(getattr(g, k)) for k in _GAIN_NAMES})
         except GainError:
             continue
         if _violation(_margins(p, h)) == 0.0:
@@ -902,10 +853,9 @@ class DomainSearch(Result):
         return [repr(self.robot_name), f"probes={self.probes}"]
 
     def _content(self) -> dict[str, object]:
+        boxes = {"domain": self.domain, "feasible": self.feasible, "start": self.start}
         return {
-            "domain": {"lower": self.domain[0], "upper": self.domain[1]},
-            "feasible": {"lower": self.feasible[0], "upper": self.feasible[1]},
-            "start": {"lower": self.start[0], "upper": self.start[1]},
+            **{k: {"lower": lo, "upper": hi} for k, (lo, hi) in boxes.items()},
             "sides": [asdict(d) for d in self.sides],
             "probes": self.probes,
             "wall_time": self.wall_time,
@@ -926,15 +876,14 @@ def _coupling_cap(robot: Robot, q_star: np.ndarray, i: int, sign: float, width: 
     return float(ts[1 + low[0]]) if low.size else width
 
 
-def _stopper(obj: _Objective) -> Callable[[object], None]:
-    """A callback of differential evolution that stops it once ``obj`` found a feasible
-    candidate (scipy's form ``callback(intermediate_result)``, halted by StopIteration)."""
-
-    def stop(intermediate_result: object) -> None:
-        if obj.found is not None:
-            raise StopIteration
-
-    return stop
+def _bisect(
+    inside: Callable[[float], bool], good: float, bad: float, steps: int
+) -> tuple[float, float]:
+    """(good, bad) after ``steps`` bisections of [good, bad] on the test ``inside``."""
+    for _ in range(steps):
+        t = 0.5 * (good + bad)
+        good, bad = (t, bad) if inside(t) else (good, t)
+    return good, bad
 
 
 class _DomainSearch:
@@ -945,46 +894,37 @@ class _DomainSearch:
         robot: Robot,
         q_star: np.ndarray,
         make: Callable[[tuple[np.ndarray, np.ndarray]], _Problem],
-        patterns: list[tuple[float, float]],
-        dims: int,
-        seed: int,
         upright: bool,
+        det_margin: float,
     ) -> None:
-        self.robot, self.q_star, self.make = robot, q_star, make
-        self.patterns, self.dims, self.seed = patterns, dims, seed
+        self.robot, self.q_star, self.make, self.det_margin = robot, q_star, make, det_margin
         self.probes = 0
         self.hint: tuple[tuple[float, float], np.ndarray] | None = None
-        s = robot.s
-        lo0, hi0 = validation.domain(robot, None, centre=q_star)
-        self.lo0, self.hi0 = lo0, hi0
+        self.failed: list[_Objective] = []  # the objectives of the last failed probe
+        self.lo0, self.hi0 = validation.domain(robot, None, centre=q_star)
         limited = np.isfinite(robot.position_limits()[0])
         # per unactuated coordinate and side (0 lower, 1 upper): the capped half-width
-        self.cap = np.zeros((s, 2))
-        self.cap_reason: list[list[tuple[str, str]]] = []
-        for i in range(s):
-            row = []
-            for j, sign in ((0, -1.0), (1, 1.0)):
-                width = float(q_star[i] - lo0[i]) if j == 0 else float(hi0[i] - q_star[i])
-                if limited[i]:
-                    why = "the joint's URDF limit"
-                else:
-                    span = "pi" if robot.joint_kinds[i] != "prismatic" else f"{width:g} m"
-                    why = f"the default span q* +- {span} (no usable joint limit)"
-                cap = _coupling_cap(robot, q_star, i, sign, width) if upright else width
-                if cap < width:
-                    q = q_star.copy()
-                    q[i] += sign * cap
-                    why = (
-                        f"m_aa^-1 m_au(q_u) falls under {RANK_FLOOR:g} of its value at q* at "
-                        f"{robot.coordinate_names[i]} = {q[i]:.4g}: near its rank loss A7 "
-                        "cannot hold for any gains at a maximum of V_u (M_d's block "
-                        "ke ku m_uu < 0 on the null space of m_au)"
-                    )
-                    row.append(("coupling", why))
-                else:
-                    row.append(("limit", why))
-                self.cap[i, j] = cap
-            self.cap_reason.append(row)
+        self.cap = np.zeros((robot.s, 2))
+        self.cap_reason: dict[tuple[int, int], tuple[str, str]] = {}
+        for i, j in np.ndindex(robot.s, 2):
+            sign = 2.0 * j - 1.0
+            width = float(sign * ((self.lo0, self.hi0)[j][i] - q_star[i]))
+            if limited[i]:
+                why = "the joint's URDF limit"
+            else:
+                span = "pi" if robot.joint_kinds[i] != "prismatic" else f"{width:g} m"
+                why = f"the default span q* +- {span} (no usable joint limit)"
+            cap = _coupling_cap(robot, q_star, i, sign, width) if upright else width
+            self.cap_reason[i, j] = ("limit", why)
+            if cap < width:
+                self.cap_reason[i, j] = (
+                    "coupling",
+                    f"m_aa^-1 m_au(q_u) falls under {RANK_FLOOR:g} of its value at q* at "
+                    f"{robot.coordinate_names[i]} = {q_star[i] + sign * cap:.4g}: near its rank "
+                    "loss A7 cannot hold for any gains at a maximum of V_u (M_d's block "
+                    "ke ku m_uu < 0 on the null space of m_au)",
+                )
+            self.cap[i, j] = cap
 
     def box(self, ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.robot.s
@@ -993,41 +933,38 @@ class _DomainSearch:
         hi[:s] = self.q_star[:s] + ext[:, 1] * self.cap[:, 1]
         return lo, hi
 
-    def probe(self, ext: np.ndarray) -> tuple[bool, list[_Objective]]:
+    def fits(self, ext: np.ndarray) -> bool:
         """Whether gains meeting A5 and A7 on the samples of box(ext) were found by a small
         differential evolution (stopped at the first feasible candidate; the last feasible
-        gains are tried first)."""
+        gains are tried first); the objectives of a failed probe are kept in ``failed``."""
         self.probes += 1
         p = self.make(self.box(ext))
-        order = list(self.patterns)
-        if self.hint is not None and self.hint[0] in order:
-            order.remove(self.hint[0])
-            order.insert(0, self.hint[0])
+        hint = self.hint
         objs = []
-        for pattern in order:
+        for pattern in sorted(p.patterns, key=lambda pat: hint is None or pat != hint[0]):
             obj = _Objective(p, pattern[0], pattern[1], mode="feasibility")
             objs.append(obj)
-            if self.hint is not None and self.hint[0] == pattern:
-                obj(self.hint[1])
+            if hint is not None and hint[0] == pattern:
+                obj(hint[1])
             if obj.found is None:
-                stop = _stopper(obj)
-                _evolve(
-                    obj, self.dims, self.seed, PROBE_MAXITER, PROBE_POPSIZE, tol=0.0, callback=stop
-                )
+                _evolve(obj, PROBE_MAXITER, PROBE_POPSIZE, tol=0.0, callback=obj.stop)
             if obj.found is not None:
                 self.hint = (pattern, obj.found)
-                return True, objs
-        return False, objs
+                return True
+        self.failed = objs
+        return False
 
-    def _why(self, objs: list[_Objective], det_margin: float) -> tuple[str, str, np.ndarray | None]:
-        least = _least_violating(objs)
+    def _why(self) -> tuple[str, str, np.ndarray | None]:
+        """Why the last failed probe failed: (condition, text, where)."""
+        least = _least_violating(self.failed)
         if least is None:
             return "A5", "no gains could be evaluated just beyond", None
         _, name, val, q, at = least
-        if name in ("A5", "distinct"):
+        if name == "A5":
             text = (
                 f"just beyond, no gains were found keeping det K(q_u)/det K(q_u*) >= "
-                f"{det_margin:g} (A5): the least violating reach {val + det_margin:.3g}{at}"
+                f"{self.det_margin:g} (A5): the least violating reach "
+                f"{val + self.det_margin:.3g}{at}"
             )
             return "A5", text, q
         text = (
@@ -1038,94 +975,95 @@ class _DomainSearch:
         )
         return "A7", text, q
 
-    def run(self, det_margin: float) -> tuple[np.ndarray, DomainSearch, list[_Objective]]:
-        """(ext, DomainSearch, the objectives of the last failed probe) for the largest
-        feasible box found; GainError when even the smallest box tried fails."""
+    def _grow(
+        self, ext: np.ndarray, i: int, j: int, bad: float
+    ) -> tuple[np.ndarray, tuple[str, str, np.ndarray | None] | None]:
+        """ext with side (i, j) grown alone: to the common scale ``bad`` that failed, to the
+        full width, else bisected between; and why it stops (``None``: at the full width)."""
+
+        def grown(t: float) -> np.ndarray:
+            out = ext.copy()
+            out[i, j] = t
+            return out
+
+        if not self.fits(grown(bad)):
+            return ext, self._why()
+        if self.fits(grown(1.0)):
+            return grown(1.0), None
+        return grown(_bisect(lambda t: self.fits(grown(t)), bad, 1.0, GROW_STEPS)[0]), self._why()
+
+    def run(self) -> DomainSearch:
+        """The DomainSearch of the largest feasible box found; GainError when even the
+        smallest box tried fails."""
         t0 = time.perf_counter()
         s = self.robot.s
         ones = np.ones((s, 2))
-        why: dict[tuple[int, int], tuple[str, str, np.ndarray | None]] = {}
-        ok, objs = self.probe(ones)
-        if ok:
-            ext = ones
-        else:
-            good, bad, bad_objs = 0.0, 1.0, objs
-            for _ in range(BISECT_STEPS):
-                t = 0.5 * (good + bad)
-                ok, objs = self.probe(t * ones)
-                if ok:
-                    good = t
-                else:
-                    bad, bad_objs = t, objs
+        ext = ones
+        why: dict[tuple[int, int], tuple[str, str, np.ndarray | None] | None] = {}
+        if not self.fits(ones):
+            # a common scale of the half-widths by bisection, then each side grown alone
+            good, bad = _bisect(lambda t: self.fits(t * ones), 0.0, 1.0, BISECT_STEPS)
             if good == 0.0:
-                raise _infeasible(bad_objs, self.box(bad * ones), self.robot, det_margin)
+                raise _infeasible(self.failed, self.box(bad * ones), self.robot, self.det_margin)
             ext = good * ones
-            common = self._why(bad_objs, det_margin)
-            # grow each side alone: first to the common scale that failed, then bisect on
-            for i in range(s):
-                for j in range(2):
-                    trial = ext.copy()
-                    trial[i, j] = bad
-                    ok, objs = self.probe(trial)
-                    if not ok:
-                        why[i, j] = self._why(objs, det_margin)
-                        continue
-                    lo_ok, hi_bad, hi_objs = bad, 1.0, None
-                    trial[i, j] = 1.0
-                    ok, objs = self.probe(trial)
-                    if ok:
-                        ext = trial
-                        continue
-                    hi_objs = objs
-                    for _ in range(GROW_STEPS):
-                        trial[i, j] = 0.5 * (lo_ok + hi_bad)
-                        ok, objs = self.probe(trial)
-                        if ok:
-                            lo_ok = trial[i, j]
-                        else:
-                            hi_bad, hi_objs = trial[i, j], objs
-                    trial[i, j] = lo_ok
-                    ext = trial.copy()
-                    why[i, j] = self._why(hi_objs, det_margin) if hi_objs else common
+            for i, j in np.ndindex(s, 2):
+                ext, why[i, j] = self._grow(ext, i, j, bad)
         flo, fhi = self.box(ext)
-        use = np.where(ext >= 1.0, ext, DOMAIN_MARGIN * ext)
-        lo, hi = self.box(use)
+        lo, hi = self.box(np.where(ext >= 1.0, ext, DOMAIN_MARGIN * ext))
         sides = []
-        for i in range(s):
-            for j, side in enumerate(("lower", "upper")):
-                bound = float(lo[i] if j == 0 else hi[i])
-                edge = float(flo[i] if j == 0 else fhi[i])
-                if ext[i, j] >= 1.0:
-                    reason, detail = self.cap_reason[i][j]
-                    q = None
-                else:
-                    reason, detail, q = why[i, j]
-                    detail = (
-                        f"{DOMAIN_MARGIN:g} of the way to {edge:.4g}, the largest bound with "
-                        f"feasible gains; {detail}"
-                    )
-                sides.append(
-                    DomainSide(self.robot.coordinate_names[i], side, bound, reason, detail, q, edge)
+        for i, j in np.ndindex(s, 2):
+            edge = float((flo, fhi)[j][i])
+            reason, detail = self.cap_reason[i, j]
+            q = None
+            stop = why.get((i, j))
+            if stop is not None:
+                reason, detail, q = stop
+                detail = (
+                    f"{DOMAIN_MARGIN:g} of the way to {edge:.4g}, the largest bound with "
+                    f"feasible gains; {detail}"
                 )
+            name = self.robot.coordinate_names[i]
+            bound = float((lo, hi)[j][i])
+            sides.append(DomainSide(name, ("lower", "upper")[j], bound, reason, detail, q, edge))
         for b in (lo, hi, flo, fhi):
             b.setflags(write=False)
-        start = self.box(ones)
-        search = DomainSearch(
+        return DomainSearch(
             domain=(lo, hi),
             feasible=(flo, fhi),
-            start=start,
+            start=self.box(ones),
             sides=tuple(sides),
             probes=self.probes,
             wall_time=time.perf_counter() - t0,
             coordinate_names=self.robot.coordinate_names,
             robot_name=self.robot.name,
         )
-        return ext, search, []
 
 
 # ---------------------------------------------------------------------------- entry point
-def _weights(objective: object) -> dict[str, float] | None:
-    """The weights of a mixed objective (a mapping), or None for "decay" / "region"."""
+def _options(
+    objective: object,
+    lemma1: object,
+    det_margin: object,
+    maxiter: object,
+    popsize: object,
+    mix_evaluations: object,
+) -> dict[str, float] | None:
+    """The options of :func:`tune_gains` checked; the weights of a mixed objective (a
+    mapping), or None for "decay" / "region"."""
+    if not (isinstance(lemma1, (bool, np.bool_)) or (isinstance(lemma1, str) and lemma1 == "auto")):
+        raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
+    if isinstance(det_margin, bool) or not (
+        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
+    ):
+        raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
+    integers = (
+        ("maxiter", maxiter, 1),
+        ("popsize", popsize, 4),
+        ("mix_evaluations", mix_evaluations, 1),
+    )
+    for name, val, lo in integers:
+        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
+            raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
     if isinstance(objective, str) and objective in _OBJECTIVES:
         return None
     if not isinstance(objective, Mapping):
@@ -1140,44 +1078,10 @@ def _weights(objective: object) -> dict[str, float] | None:
                 f"objective weight {key!r} is unknown; the terms are "
                 + ", ".join(map(repr, _MIX_TERMS))
             )
-        try:
-            out[key] = float(w)
-        except (TypeError, ValueError) as exc:
-            raise ConfigurationError(f"objective weight {key!r} = {w!r} is not a number") from exc
-        if not (np.isfinite(out[key]) and out[key] >= 0.0):
-            raise ConfigurationError(f"objective weight {key!r} must be >= 0, got {w!r}")
+        out[key] = validation.number(f"objective weight {key!r}", w, low=0.0)
     if not any(out.values()):
         raise ConfigurationError(f"objective weights must not all be 0, got {objective!r}")
     return out
-
-
-def _check_options(
-    objective: object,
-    lemma1: object,
-    det_margin: object,
-    maxiter: object,
-    popsize: object,
-    mix_evaluations: object,
-) -> None:
-    _weights(objective)
-    if (
-        lemma1 not in ("auto", True, False)
-        or isinstance(lemma1, (int, float))
-        and not isinstance(lemma1, bool)
-    ):
-        raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
-    if isinstance(det_margin, bool) or not (
-        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
-    ):
-        raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
-    integers = (
-        ("maxiter", maxiter, 1),
-        ("popsize", popsize, 4),
-        ("mix_evaluations", mix_evaluations, 1),
-    )
-    for name, val, lo in integers:
-        if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
-            raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
 
 
 @_progress.reports_progress("tune_gains", "evaluation")
@@ -1325,8 +1229,7 @@ def tune_gains(
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     samples, seed = validation.samples(samples), validation.seed(seed)
-    _check_options(objective, lemma1, det_margin, maxiter, popsize, mix_evaluations)
-    weights = _weights(objective)
+    weights = _options(objective, lemma1, det_margin, maxiter, popsize, mix_evaluations)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
     probe = PIDPBC(
@@ -1342,57 +1245,48 @@ def tune_gains(
     sigma = _sign_of_keku(robot, q_eq)
     patterns, holds1, notes = _patterns(sigma, lemma1)
     diag = bool(diagonal) and robot.m > 1
-    dims = 1 + 3 * (robot.m if diag else 1)
     label = "decay" if weights else str(objective)
-
     make = functools.partial(
-        _problem, robot, q_eq, bool(cancel_potential), report, samples=samples, seed=seed,
+        _Problem, robot, q_eq, bool(cancel_potential), report, samples=samples, seed=seed,
         det_margin=float(det_margin), diagonal=diag, objective=label, limit=limit,
+        patterns=patterns, maxiter=int(maxiter), popsize=int(popsize),
     )  # fmt: skip
 
     search: DomainSearch | None = None
     hint: tuple[tuple[float, float], np.ndarray] | None = None
     if domain is None:
-        finder = _DomainSearch(
-            robot, q_eq, functools.partial(make, probe=True), patterns, dims, seed, sigma < 0
-        )
-        _, search, _ = finder.run(float(det_margin))
+        probe_at = functools.partial(make, probe=True)
+        finder = _DomainSearch(robot, q_eq, probe_at, sigma < 0, float(det_margin))
+        search = finder.run()
         box, hint = search.domain, finder.hint
     else:
         box = validation.domain(robot, domain, centre=q_eq)
         validation.require_inside(robot, q_eq, box)
     p = make(box)
-    best, objs = _best(p, patterns, "objective", dims, seed, int(maxiter), int(popsize), hint)
+    best, objs = _best(p, "objective", hint)
     if best is None:
         raise _infeasible(objs, box, robot, float(det_margin))
     if limit is not None and label == "decay" and not weights:
-        best, limited = _limited_search(p, best, patterns, dims, seed, maxiter, popsize)
+        best, limited = _limited_search(p, best)
         if limited:
             label = f"{label} x torque-limited region"
             notes.append(
                 "the torque limit binds: the search maximised the decay rate times the "
                 "share of the domain's samples, at rest, in the torque-limited region"
             )
-    gains, mixed = best[1].gains(best[2]), None
+    gains, mix = best[1].gains(best[2]), None
     if weights:
         mix = _Mix(best[1], weights, int(mix_evaluations))
         gains = mix.run(best[2])
-        mixed = (_mix_label(weights), mix)
-    evaluations = sum(o.evaluations for o in objs) + (mixed[1].evaluations if mixed else 0)
-    p = replace(p, objective=label)
+        label = "mix(" + ", ".join(f"{k}={w:g}" for k, w in weights.items()) + ")"
+    evaluations = sum(o.evaluations for o in objs) + (mix.evaluations if mix else 0)
     return _result(
-        p, _rounded(p, gains), holds1, notes, mixed, region_samples, evaluations, t0, search
+        p, _rounded(p, gains), label, holds1, notes, mix, region_samples, evaluations, t0, search
     )
 
 
 def _limited_search(
-    p: _Problem,
-    best: tuple[float, _Objective, np.ndarray],
-    patterns: list[tuple[float, float]],
-    dims: int,
-    seed: int,
-    maxiter: int,
-    popsize: int,
+    p: _Problem, best: tuple[float, _Objective, np.ndarray]
 ) -> tuple[tuple[float, _Objective, np.ndarray], bool]:
     """With a torque limit: if it binds at the decay optimum, a second search maximising
     the decay rate times the torque-limited region's share (started from that optimum);
@@ -1403,7 +1297,7 @@ def _limited_search(
     if kept >= 1.0:
         return best, False
     start = ((best[1].ka, best[1].sku), best[2])
-    out, _ = _best(p, patterns, "limited", dims, seed, maxiter, popsize, start)
+    out, _ = _best(p, "limited", start)
     if out is None:  # pragma: no cover - x0 is feasible
         return best, False
     g = out[1].gains(out[2])
@@ -1425,27 +1319,21 @@ def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
     tau = np.abs(ctrl.static_torque(qs[k], np.zeros(robot.n)))
     assert p.limit is not None
     return GainError(
-        "no gains keep the torque within the limit |tau| <= "
-        + np.array2string(p.limit, precision=4, separator=", ")
-        + " [N]/[N m] anywhere useful on the domain "
-        + domain_text(robot.coordinate_names, p.bank_box)
-        + ": the best gains found ("
-        + _gains_repr(g)
-        + ") need |tau| = "
-        + np.array2string(tau, precision=4, separator=", ")
-        + " at rest already at the sample nearest q* (q = "
-        + np.array2string(qs[k], precision=4, separator=", ")
-        + "), and no sample of the domain lies in the torque-limited region; raise the "
-        "limit, or narrow the domain around q*"
+        f"no gains keep the torque within the limit |tau| <= {_vec(p.limit)} [N]/[N m] "
+        f"anywhere useful on the domain {domain_text(robot.coordinate_names, p.bank_box)}: "
+        f"the best gains found ({_gains_repr(g)}) need |tau| = {_vec(tau)} at rest already "
+        f"at the sample nearest q* (q = {_vec(qs[k])}), and no sample of the domain lies in "
+        "the torque-limited region; raise the limit, or narrow the domain around q*"
     )
 
 
 def _result(
     p: _Problem,
     gains: Gains,
+    label: str,
     holds1: bool,
     notes: list[str],
-    mixed: tuple[str, _Mix] | None,
+    mix: _Mix | None,
     region_samples: int,
     evaluations: int,
     t0: float,
@@ -1465,12 +1353,10 @@ def _result(
         torque_limits=limits,
     )
     nominal = nominal_run(ctrl, domain=box, region=region)
-    if mixed is not None:
-        label, mix = mixed
+    if mix is not None:
         value = mix.value(rate, _region_fraction(p, gains), float(nominal.peak_torque.max()))
     else:
-        label = p.objective
-        value = rate if p.objective == "decay" else _region_fraction(p, gains)
+        value = rate if label == "decay" else _region_fraction(p, gains)
     signs = tuple("+" if x > 0 else "-" for x in (gains.ke, gains.ka, gains.ku))
     return TuningResult(
         gains=gains,
@@ -1494,10 +1380,6 @@ def _result(
         torque_limit=limits,
         peak_torque=np.asarray(region.peak_torque, dtype=float),
     )
-
-
-def _mix_label(weights: Mapping[str, float]) -> str:
-    return "mix(" + ", ".join(f"{k}={w:g}" for k, w in weights.items()) + ")"
 
 
 class _Mix:
@@ -1545,8 +1427,6 @@ class _Mix:
         return rate, _region_fraction(p, g), float(run.peak_torque.max())
 
     def run(self, x0: np.ndarray) -> Gains:
-        from scipy.optimize import minimize
-
         p = self.obj.p
         try:
             ctrl0 = PIDPBC(p.robot, self.obj.gains(x0), p.q_star, p.cancel, _report=p.report)
@@ -1564,7 +1444,7 @@ class _Mix:
             t = self._terms(np.asarray(x, dtype=float))
             return _INFEASIBLE if t is None else -self.value(*t)
 
-        res = minimize(
+        res = _optimize.minimize(
             f,
             x0,
             method="Nelder-Mead",
