@@ -178,13 +178,12 @@ class BasinMap(Result):
         """A ``pandas.DataFrame``, one row per point: ``q0[joint]``, ``v0[joint]``,
         ``outcome``, ``status``, ``error``."""
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
-        cols: dict[str, object] = {}
-        for key, arr in (("q0", self.q0), ("v0", self.v0)):
-            for j, lab in enumerate(names):
-                cols[f"{key}[{lab}]"] = arr[:, j]
-        cols["outcome"] = list(self.outcome)
-        cols["status"] = list(self.status)
-        cols["error"] = self.error
+        cols: dict[str, object] = {
+            f"{key}[{lab}]": arr[:, j]
+            for key, arr in (("q0", self.q0), ("v0", self.v0))
+            for j, lab in enumerate(names)
+        }
+        cols.update(outcome=list(self.outcome), status=list(self.status), error=self.error)
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="point"))
 
     def _content(self) -> dict[str, object]:

@@ -418,28 +418,20 @@ class Comparison(Result):
 
     def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per controller (index ``controller``)."""
-        recs = []
-        for r in self.rows:
-            rec: dict[str, object] = {
+        recs = [
+            {
                 "controller": r.label,
                 "settling_time": r.settling_time,
                 "overshoot_pct": r.overshoot,
+                **{f"peak_tau[{j}]": float(v) for j, v in enumerate(r.peak_torque)},
+                "final_error": r.final_error,
+                "nominal_converged": f"{r.nominal_converged}/{r.nominal_runs}",
+                **fields_of(r, "region_fraction", "basin_fraction", "robust_success"),
+                **fields_of(r, "robust_runs", "t_final", "decay_rate"),
+                **{f"robust[{k}]": v for k, v in r.robust_by_kind.items()},
             }
-            for j, v in enumerate(r.peak_torque):
-                rec[f"peak_tau[{j}]"] = float(v)
-            rec.update(
-                final_error=r.final_error,
-                nominal_converged=f"{r.nominal_converged}/{r.nominal_runs}",
-                region_fraction=r.region_fraction,
-                basin_fraction=r.basin_fraction,
-                robust_success=r.robust_success,
-                robust_runs=r.robust_runs,
-                t_final=r.t_final,
-                decay_rate=r.decay_rate,
-            )
-            for k, v in r.robust_by_kind.items():
-                rec[f"robust[{k}]"] = v
-            recs.append(rec)
+            for r in self.rows
+        ]
         return pd.DataFrame(recs).set_index("controller")
 
     # ------------------------------------------------------------------ Result hooks
@@ -639,58 +631,6 @@ def _robust(
     return [r[1] for r in runs_of], [f"q0[{i}], {label}" for i, _, label, _ in runs_of], ok
 
 
-def _row(
-    label: str,
-    ctrl: Controller,
-    sc: Scenarios,
-    nominal: _NominalColumns,
-    perts: list[tuple[str, str, _Options]],
-    span: tuple[float, float, str],
-) -> tuple[
-    ComparisonRow, RegionEstimate | None, BasinMap | None, tuple[tuple[str, ...], tuple[bool, ...]]
-]:
-    t_final, decay, how = span
-    notes: list[str] = [] if sc.horizon == "fixed" else [f"horizon: {how}"]
-    region = None
-    _progress.note(f"{label}: certified region")
-    try:
-        region = region_of_attraction(ctrl, sc.domain, samples=sc.region_samples, seed=sc.seed)
-        region_fraction = float(region.fraction)
-    except PidPbcError as exc:
-        region_fraction = math.nan
-        notes.append(f"no certified region: {exc}")
-    _progress.advance()
-    basin = None
-    if sc.grid is not None:
-        _progress.note(f"{label}: basin map")
-        basin = basin_map(
-            ctrl, sc.grid, sc.basin_t_final or t_final, tolerance=sc.tolerance, n_jobs=sc.n_jobs
-        )
-        _progress.advance()
-    _progress.note(f"{label}: robustness runs")
-    kinds, labels, ok = _robust(ctrl, sc, perts, t_final)
-    _progress.advance()
-    _log.info("compare: %s done (region %.3g, robust runs %d)", label, region_fraction, len(ok))
-    by_kind = {
-        k: float(np.mean([o for kk, o in zip(kinds, ok, strict=True) if kk == k]))
-        for k in ROBUST_KINDS
-        if k in kinds
-    }
-    row = ComparisonRow(
-        label=label,
-        **nominal,
-        region_fraction=region_fraction,
-        basin_fraction=math.nan if basin is None else basin.fraction,
-        robust_success=float(np.mean(ok)) if ok else math.nan,
-        robust_by_kind=by_kind,
-        robust_runs=len(ok),
-        t_final=t_final,
-        decay_rate=decay,
-        notes=tuple(notes),
-    )
-    return row, region, basin, (tuple(labels), tuple(ok))
-
-
 def _labels(controllers: Sequence[Controller], labels: object) -> list[str]:
     if labels is None:
         out = []
@@ -816,21 +756,56 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
         limit = sc.saturation * np.nanmin(peaks, axis=0)
         limit = np.where(np.isfinite(limit) & (limit > 0), limit, np.inf)
     perts = _perturbations(controllers[0].robot, sc, limit)
-    rows, regions, basins, outcomes = [], {}, {}, {}
+    rows: list[ComparisonRow] = []
+    regions: dict[str, RegionEstimate] = {}
+    basins: dict[str, BasinMap] = {}
+    outcomes: dict[str, tuple[bool, ...]] = {}
     for label, ctrl, nominal, span in zip(labels, controllers, nominals, spans, strict=True):
-        row, region, basin, (run_labels, ok) = _row(label, ctrl, sc, nominal, perts, span)
+        t_final, decay, how = span
+        notes = [] if sc.horizon == "fixed" else [f"horizon: {how}"]
+        _progress.note(f"{label}: certified region")
+        try:
+            regions[label] = region_of_attraction(
+                ctrl, sc.domain, samples=sc.region_samples, seed=sc.seed
+            )
+        except PidPbcError as exc:
+            notes.append(f"no certified region: {exc}")
+        _progress.advance()
+        if sc.grid is not None:
+            _progress.note(f"{label}: basin map")
+            t_basin = sc.basin_t_final or t_final
+            basins[label] = basin_map(
+                ctrl, sc.grid, t_basin, tolerance=sc.tolerance, n_jobs=sc.n_jobs
+            )
+            _progress.advance()
+        _progress.note(f"{label}: robustness runs")
+        kinds, run_labels, ok = _robust(ctrl, sc, perts, t_final)
+        _progress.advance()
+        outcomes[label] = tuple(ok)
+        fraction = float(regions[label].fraction) if label in regions else math.nan
+        _log.info("compare: %s done (region %.3g, robust runs %d)", label, fraction, len(ok))
+        kind_of, ok_of = np.array(kinds), np.array(ok, dtype=bool)
+        row = ComparisonRow(
+            label=label,
+            **nominal,
+            region_fraction=fraction,
+            basin_fraction=basins[label].fraction if label in basins else math.nan,
+            robust_success=float(np.mean(ok)) if ok else math.nan,
+            robust_by_kind={
+                k: float(ok_of[kind_of == k].mean()) for k in ROBUST_KINDS if k in kinds
+            },
+            robust_runs=len(ok),
+            t_final=t_final,
+            decay_rate=decay,
+            notes=tuple(notes),
+        )
         rows.append(row)
-        outcomes[label] = ok
-        if region is not None:
-            regions[label] = region
-        if basin is not None:
-            basins[label] = basin
     return Comparison(
         rows=tuple(rows),
         scenarios=sc,
         basins=basins,
         regions=regions,
-        robust_labels=run_labels if rows else (),
+        robust_labels=tuple(run_labels),
         robust_outcomes=outcomes,
         robot_name=str(controllers[0].robot.name),
         coordinate_names=tuple(controllers[0].robot.coordinate_names),

@@ -36,6 +36,7 @@ is constant on every start (no gravity along it: a cart on a level rail) is repo
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import overload
@@ -297,17 +298,15 @@ class EquilibriumTable(Result):
 def _same_poses(table: EquilibriumTable) -> list[str]:
     """Lines naming entries 2 pi apart on a revolute joint (the same pose, two q*)."""
     out = []
-    entries = table.entries
-    for i, a in enumerate(entries):
-        for j in range(i + 1, len(entries)):
-            d = np.abs(a.q_u - entries[j].q_u)
-            far = np.flatnonzero(d > DEDUP_TOL)
-            if far.size and np.all(np.abs(d[far] - 2 * np.pi) <= 1e-6):
-                names = ", ".join(table.coordinate_names[k] for k in far)
-                out.append(
-                    f"entries {i} and {j} are the same pose ({names} 2 pi apart within the "
-                    "joint limits), two distinct q* for the controller"
-                )
+    for (i, a), (j, b) in itertools.combinations(enumerate(table.entries), 2):
+        d = np.abs(a.q_u - b.q_u)
+        far = np.flatnonzero(d > DEDUP_TOL)
+        if far.size and np.all(np.abs(d[far] - 2 * np.pi) <= 1e-6):
+            names = ", ".join(table.coordinate_names[k] for k in far)
+            out.append(
+                f"entries {i} and {j} are the same pose ({names} 2 pi apart within the "
+                "joint limits), two distinct q* for the controller"
+            )
     return out
 
 

@@ -413,6 +413,10 @@ class _Problem:
         """Number of log-magnitudes searched: |k_u| and K_P, K_I, K_D (scalars or diagonals)."""
         return 1 + 3 * (self.robot.m if self.diagonal else 1)
 
+    def controller(self, g: Gains) -> PIDPBC:
+        """The PID-PBC with gains g at q* (the class check already done)."""
+        return PIDPBC(self.robot, g, self.q_star, self.cancel, _report=self.report)
+
     @functools.cached_property
     def bank(self) -> _Bank:
         """The samples of the gain conditions: those of PIDPBC.check_gains(samples, box, seed)."""
@@ -567,7 +571,7 @@ class _Objective:
                 self.found = x.copy()
             return -1.0
         try:
-            ctrl = PIDPBC(p.robot, g, p.q_star, p.cancel, _report=p.report)
+            ctrl = p.controller(g)
             rate, _ = decay_rate(ctrl)
         except (PidPbcError, np.linalg.LinAlgError):
             return 2.0 * _INFEASIBLE
@@ -1291,18 +1295,14 @@ def _limited_search(
     """With a torque limit: if it binds at the decay optimum, a second search maximising
     the decay rate times the torque-limited region's share (started from that optimum);
     GainError when no gains leave any sample of the domain in the torque-limited region."""
-    assert p.limit is not None
-    g0 = best[1].gains(best[2])
-    fraction, kept = _limited_region(p, g0)
-    if kept >= 1.0:
+    if _limited_region(p, best[1].gains(best[2]))[1] >= 1.0:  # the limit does not bind
         return best, False
     start = ((best[1].ka, best[1].sku), best[2])
     out, _ = _best(p, "limited", start)
     if out is None:  # pragma: no cover - x0 is feasible
         return best, False
     g = out[1].gains(out[2])
-    fraction, _ = _limited_region(p, g)
-    if fraction <= 0.0:
+    if _limited_region(p, g)[0] <= 0.0:
         raise _torque_infeasible(p, g)
     return out, True
 
@@ -1315,7 +1315,7 @@ def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
     scale = np.where(hi > lo, (hi - lo) / 2.0, 1.0)
     qs = p.bank.qs
     k = int(np.argmin(np.abs((qs - p.q_star) / scale).max(axis=1)))
-    ctrl = PIDPBC(robot, g, p.q_star, p.cancel, _report=p.report)
+    ctrl = p.controller(g)
     tau = np.abs(ctrl.static_torque(qs[k], np.zeros(robot.n)))
     assert p.limit is not None
     return GainError(
@@ -1340,8 +1340,8 @@ def _result(
     search: DomainSearch | None = None,
 ) -> TuningResult:
     """The TuningResult for the final gains: controller, poles, GainReport, region, run."""
-    robot, box = p.robot, p.bank_box
-    ctrl = PIDPBC(robot, gains, p.q_star, p.cancel, _report=p.report)
+    box = p.bank_box
+    ctrl = p.controller(gains)
     rate, poles = decay_rate(ctrl)
     limits = None if p.limit is None else np.array(p.limit)
     region = region_of_attraction(
@@ -1417,7 +1417,7 @@ class _Mix:
             g = self.obj.gains(x)
             if _violation(_margins(p, g)) > 0.0:
                 return None
-            ctrl = PIDPBC(p.robot, g, p.q_star, p.cancel, _report=p.report)
+            ctrl = p.controller(g)
             rate, _ = decay_rate(ctrl)
             run = nominal_run(ctrl, self.q0, domain=p.bank_box)
         except (PidPbcError, np.linalg.LinAlgError):
@@ -1429,7 +1429,7 @@ class _Mix:
     def run(self, x0: np.ndarray) -> Gains:
         p = self.obj.p
         try:
-            ctrl0 = PIDPBC(p.robot, self.obj.gains(x0), p.q_star, p.cancel, _report=p.report)
+            ctrl0 = p.controller(self.obj.gains(x0))
             region = region_of_attraction(ctrl0, p.bank_box, samples=512, seed=p.seed)
             self.q0 = _nominal_start(region, p.q_star, NOMINAL_STEP)
         except PidPbcError:
