@@ -300,8 +300,7 @@ class LQR:
         """
         if type(self).error is not LQR.error:
             return self.tau_star - self.K @ self.error(q, v)
-        robot = self.robot
-        x = np.concatenate((robot.check_vector(q), robot.check_vector(v, "v")))
+        x = np.concatenate((self.robot.check_vector(q), self.robot.check_vector(v, "v")))
         return law.lqr_torque(x, self._pack)
 
     def poles(self) -> np.ndarray:
