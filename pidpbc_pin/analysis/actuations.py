@@ -291,8 +291,10 @@ def find_actuations(
     base = _base_robot(urdf_or_robot)
     joints = tuple(base.joint_names)
     n = len(joints)
-    wanted = [candidates] if isinstance(candidates, str) else list(candidates or [])
-    wanted = list(joints) if candidates is None else wanted
+    if candidates is None:
+        wanted = list(joints)
+    else:
+        wanted = [candidates] if isinstance(candidates, str) else list(candidates)
     if not wanted or any(j not in joints for j in wanted):
         raise ConfigurationError(
             f"candidates must be movable joints of {base.name!r}, got {candidates!r}; "

@@ -82,6 +82,17 @@ def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
     return "stopped"
 
 
+def _as_matrix(x: object, what: str, cols: int | None = None) -> np.ndarray:
+    try:
+        arr = np.array(x, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.80}") from exc
+    if arr.ndim != 2 or (cols is not None and arr.shape[1] != cols):
+        want = f"(N, {cols})" if cols is not None else "(N, n)"
+        raise ConfigurationError(f"{what} has shape {arr.shape}; expected {want}")
+    return arr
+
+
 # ---------------------------------------------------------------------------- result
 @dataclass(frozen=True, repr=False, eq=False)
 class BasinMap(Result):
@@ -130,9 +141,31 @@ class BasinMap(Result):
                 f"BasinMap.controller must be a str (BasinMap is made by pp.basin_map), got "
                 f"{self.controller!r:.60}"
             )
-        # made by basin_map from checked runs: stored read-only, the outcomes as tuples
-        for key in ("q_star", "q0", "v0", "error"):
-            arr = np.array(getattr(self, key), dtype=float)
+        q0 = _as_matrix(self.q0, "BasinMap.q0")
+        N, n = q0.shape
+        v0 = _as_matrix(self.v0, "BasinMap.v0", n)
+        if v0.shape[0] != N:
+            raise ConfigurationError(f"BasinMap.v0 has {v0.shape[0]} rows; expected {N}")
+        for name in ("outcome", "status"):
+            val = getattr(self, name)
+            if (
+                not isinstance(val, (tuple, list))
+                or len(val) != N
+                or not all(isinstance(x, str) for x in val)
+            ):
+                raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {val!r:.60}")
+        bad = [x for x in self.outcome if x not in BASIN_OUTCOMES]
+        if bad:
+            raise ConfigurationError(
+                f"BasinMap.outcome has {bad[0]!r}; accepted: {', '.join(BASIN_OUTCOMES)}"
+            )
+        err = np.array(_as_matrix([self.error], "BasinMap.error")[0])
+        qs = np.array(_as_matrix([self.q_star], "BasinMap.q_star", n)[0])
+        for name in ("t_final", "tolerance"):
+            validation.positive(f"BasinMap.{name}", getattr(self, name))
+        if err.shape != (N,):
+            raise ConfigurationError(f"BasinMap.error has {err.size} entries; expected {N}")
+        for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
             arr.setflags(write=False)
             object.__setattr__(self, key, arr)
         object.__setattr__(self, "outcome", tuple(self.outcome))
@@ -316,12 +349,7 @@ def grid_states(
             f"grid must be a dict {{joint: values}} over one or two of {names} or an (N, "
             f"{robot.n}) array of configurations, got {grid!r:.80}"
         )
-    try:
-        q0 = np.array(grid, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"grid must be an array of numbers, got {grid!r:.80}") from exc
-    if q0.ndim != 2 or q0.shape[1] != robot.n:
-        raise ConfigurationError(f"grid has shape {q0.shape}; expected (N, {robot.n})")
+    q0 = _as_matrix(grid, "grid", robot.n)
     if not 1 <= q0.shape[0] <= MAX_GRID_POINTS:
         raise ConfigurationError(
             f"grid has {q0.shape[0]} configurations; expected 1 to {MAX_GRID_POINTS}"

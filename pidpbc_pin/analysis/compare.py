@@ -25,8 +25,8 @@ import logging
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, fields
-from typing import TYPE_CHECKING, Any, TypedDict, cast
+from dataclasses import dataclass, field, fields, replace
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -58,17 +58,6 @@ else:
 
 #: The keywords of one robustness run's ``simulate`` call (``plant=``, ``torque_limits=``...).
 _Options = dict[str, object]
-
-
-class _NominalColumns(TypedDict):
-    """The nominal-run columns of a :class:`ComparisonRow`."""
-
-    settling_time: float
-    overshoot: float
-    peak_torque: np.ndarray
-    final_error: float
-    nominal_converged: int
-    nominal_runs: int
 
 
 __all__ = [
@@ -336,11 +325,11 @@ class ComparisonRow:
     final_error: float
     nominal_converged: int
     nominal_runs: int
-    region_fraction: float
-    basin_fraction: float
-    robust_success: float
-    robust_by_kind: dict[str, float]
-    robust_runs: int
+    region_fraction: float = math.nan
+    basin_fraction: float = math.nan
+    robust_success: float = math.nan
+    robust_by_kind: dict[str, float] = field(default_factory=dict)
+    robust_runs: int = 0
     t_final: float = math.nan
     decay_rate: float = math.nan
     notes: tuple[str, ...] = ()
@@ -548,7 +537,8 @@ def _converged(traj: Trajectory | None, tolerance: float) -> bool:
     return bool(traj.is_converged(q_tol=tolerance, v_tol=_V_PER_Q * tolerance))
 
 
-def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns:
+def _nominal(label: str, ctrl: Controller, sc: Scenarios, t_final: float) -> ComparisonRow:
+    """The row of ``ctrl`` with its nominal-run columns filled."""
     runs = simulate_many(
         ctrl,
         sc.q0,
@@ -566,16 +556,15 @@ def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns
     # happened (NaN when every run raised, inf when some converged and others raised)
     some, nan = bool(good.any()), math.nan
     final = float(np.nanmax(err)) if np.any(np.isfinite(err)) else (math.inf if some else nan)
-    return {
-        "settling_time": float(np.max(runs.settling_time[good])) if some else nan,
-        "overshoot": max((_overshoot(t, q_star) for t in trajs), default=nan),
-        "peak_torque": np.max(runs.peak_torque[good], axis=0)
-        if some
-        else np.full(ctrl.robot.m, nan),
-        "final_error": final,
-        "nominal_converged": int(good.sum()),
-        "nominal_runs": len(good),
-    }
+    return ComparisonRow(
+        label=label,
+        settling_time=float(np.max(runs.settling_time[good])) if some else nan,
+        overshoot=max((_overshoot(t, q_star) for t in trajs), default=nan),
+        peak_torque=np.max(runs.peak_torque[good], axis=0) if some else np.full(ctrl.robot.m, nan),
+        final_error=final,
+        nominal_converged=int(good.sum()),
+        nominal_runs=len(good),
+    )
 
 
 def _perturbations(
@@ -748,11 +737,11 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
     nominals = []
     for label, c, span in zip(labels, controllers, spans, strict=True):
         _progress.note(f"{label}: nominal runs")
-        nominals.append(_nominal(c, sc, span[0]))
+        nominals.append(_nominal(label, c, sc, span[0]))
         _progress.advance()
     limit = None
     if sc.saturation is not None:
-        peaks = np.array([n["peak_torque"] for n in nominals], dtype=float)
+        peaks = np.array([n.peak_torque for n in nominals], dtype=float)
         limit = sc.saturation * np.nanmin(peaks, axis=0)
         limit = np.where(np.isfinite(limit) & (limit > 0), limit, np.inf)
     perts = _perturbations(controllers[0].robot, sc, limit)
@@ -785,9 +774,8 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
         fraction = float(regions[label].fraction) if label in regions else math.nan
         _log.info("compare: %s done (region %.3g, robust runs %d)", label, fraction, len(ok))
         kind_of, ok_of = np.array(kinds), np.array(ok, dtype=bool)
-        row = ComparisonRow(
-            label=label,
-            **nominal,
+        row = replace(
+            nominal,
             region_fraction=fraction,
             basin_fraction=basins[label].fraction if label in basins else math.nan,
             robust_success=float(np.mean(ok)) if ok else math.nan,
