@@ -68,7 +68,6 @@ MAX_GRID_POINTS = 100_000
 BASIN_TOLERANCE = 1e-3
 _SYMBOL = {"converged": "o", "unsettled": "u", "diverged": "x", "stopped": "s"}
 _BLOWUP = ("diverged", "nan")
-_STOPPED = ("singular_gain", "left_domain", "integration_failed", "error")
 
 
 def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
@@ -162,13 +161,8 @@ class BasinMap(Result):
             )
         err = np.array(_as_matrix([self.error], "BasinMap.error")[0])
         qs = np.array(_as_matrix([self.q_star], "BasinMap.q_star", n)[0])
-        for name, val in (("t_final", self.t_final), ("tolerance", self.tolerance)):
-            if (
-                isinstance(val, bool)
-                or not isinstance(val, (int, float, np.floating))
-                or not (math.isfinite(float(val)) and float(val) > 0)
-            ):
-                raise ConfigurationError(f"BasinMap.{name} must be a number > 0, got {val!r}")
+        for name in ("t_final", "tolerance"):
+            validation.positive(f"BasinMap.{name}", getattr(self, name))
         if err.shape != (N,):
             raise ConfigurationError(f"BasinMap.error has {err.size} entries; expected {N}")
         for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
@@ -216,18 +210,13 @@ class BasinMap(Result):
     def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per point: ``q0[joint]``, ``v0[joint]``,
         ``outcome``, ``status``, ``error``."""
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise ImportError("BasinMap.to_pandas() needs pandas: pip install pandas") from exc
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
-        cols: dict[str, object] = {}
-        for key, arr in (("q0", self.q0), ("v0", self.v0)):
-            for j, lab in enumerate(names):
-                cols[f"{key}[{lab}]"] = arr[:, j]
-        cols["outcome"] = list(self.outcome)
-        cols["status"] = list(self.status)
-        cols["error"] = self.error
+        cols: dict[str, object] = {
+            f"{key}[{lab}]": arr[:, j]
+            for key, arr in (("q0", self.q0), ("v0", self.v0))
+            for j, lab in enumerate(names)
+        }
+        cols.update(outcome=list(self.outcome), status=list(self.status), error=self.error)
         return pd.DataFrame(cols, index=pd.RangeIndex(len(self), name="point"))
 
     def _content(self) -> dict[str, object]:
@@ -345,8 +334,6 @@ def grid_states(
                 raise ActuationError(f"grid names unknown coordinate {key!r:.40}", names)
             axes.append(key)
             values.append(_axis_values(key, vals))
-        if len(axes) == 2 and axes[0] == axes[1]:  # pragma: no cover - dict keys are unique
-            raise ConfigurationError("grid names the same coordinate twice")
         count = math.prod(len(v) for v in values)
         if count > MAX_GRID_POINTS:
             raise ConfigurationError(

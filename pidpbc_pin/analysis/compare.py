@@ -25,8 +25,8 @@ import logging
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, TypedDict, cast
+from dataclasses import dataclass, field, fields, replace
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -58,17 +58,6 @@ else:
 
 #: The keywords of one robustness run's ``simulate`` call (``plant=``, ``torque_limits=``...).
 _Options = dict[str, object]
-
-
-class _NominalColumns(TypedDict):
-    """The nominal-run columns of a :class:`ComparisonRow`."""
-
-    settling_time: float
-    overshoot: float
-    peak_torque: np.ndarray
-    final_error: float
-    nominal_converged: int
-    nominal_runs: int
 
 
 __all__ = [
@@ -109,16 +98,8 @@ def _number(
     open_low: bool = True,
     unit: str = "",
 ) -> float:
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.number)):
-        raise ConfigurationError(f"Scenarios.{name} must be a number {unit}, got {value!r:.60}")
-    try:
-        val = float(value)
-    except OverflowError as exc:
-        raise ConfigurationError(
-            f"Scenarios.{name} must be a finite number, got a huge int"
-        ) from exc
-    ok = (val > low if open_low else val >= low) and val < high and math.isfinite(val)
-    if not ok:
+    val = validation.real(f"Scenarios.{name}", value, f"a number {unit}")
+    if not ((val > low if open_low else val >= low) and val < high and math.isfinite(val)):
         bracket = "(" if open_low else "["
         raise ConfigurationError(
             f"Scenarios.{name} must be in {bracket}{low:g}, {high:g}) {unit}, got {value!r}"
@@ -222,13 +203,10 @@ class Scenarios:
         # an int, a Generator (drawn from once, here) or a SeedSequence: stored as the int
         # it stands for, so that the scenarios (and a comparison's to_dict) replay exactly
         object.__setattr__(self, "seed", validation.seed(self.seed, "Scenarios.seed"))
-        if (
-            isinstance(self.n_jobs, bool)
-            or not isinstance(self.n_jobs, (int, np.integer))
-            or self.n_jobs == 0
-        ):
+        jobs = self.n_jobs
+        if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
             raise ConfigurationError(
-                f"Scenarios.n_jobs must be a nonzero integer, got {self.n_jobs!r:.40}"
+                f"Scenarios.n_jobs must be a nonzero integer, got {jobs!r:.40}"
             )
         if self.noise is not None:
             try:
@@ -274,8 +252,6 @@ def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
     follow from them, the lengths and the equilibrium torques all change. For any other
     robot every link's mass and inertia tensor in its URDF is scaled instead (lengths kept).
     """
-    from dataclasses import fields
-
     if not error:
         return []
     out = []
@@ -349,11 +325,11 @@ class ComparisonRow:
     final_error: float
     nominal_converged: int
     nominal_runs: int
-    region_fraction: float
-    basin_fraction: float
-    robust_success: float
-    robust_by_kind: dict[str, float]
-    robust_runs: int
+    region_fraction: float = math.nan
+    basin_fraction: float = math.nan
+    robust_success: float = math.nan
+    robust_by_kind: dict[str, float] = field(default_factory=dict)
+    robust_runs: int = 0
     t_final: float = math.nan
     decay_rate: float = math.nan
     notes: tuple[str, ...] = ()
@@ -431,32 +407,20 @@ class Comparison(Result):
 
     def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per controller (index ``controller``)."""
-        try:
-            import pandas as pd
-        except ImportError as exc:
-            raise ImportError("Comparison.to_pandas() needs pandas: pip install pandas") from exc
-        recs = []
-        for r in self.rows:
-            rec: dict[str, object] = {
+        recs = [
+            {
                 "controller": r.label,
                 "settling_time": r.settling_time,
                 "overshoot_pct": r.overshoot,
+                **{f"peak_tau[{j}]": float(v) for j, v in enumerate(r.peak_torque)},
+                "final_error": r.final_error,
+                "nominal_converged": f"{r.nominal_converged}/{r.nominal_runs}",
+                **fields_of(r, "region_fraction", "basin_fraction", "robust_success"),
+                **fields_of(r, "robust_runs", "t_final", "decay_rate"),
+                **{f"robust[{k}]": v for k, v in r.robust_by_kind.items()},
             }
-            for j, v in enumerate(r.peak_torque):
-                rec[f"peak_tau[{j}]"] = float(v)
-            rec.update(
-                final_error=r.final_error,
-                nominal_converged=f"{r.nominal_converged}/{r.nominal_runs}",
-                region_fraction=r.region_fraction,
-                basin_fraction=r.basin_fraction,
-                robust_success=r.robust_success,
-                robust_runs=r.robust_runs,
-                t_final=r.t_final,
-                decay_rate=r.decay_rate,
-            )
-            for k, v in r.robust_by_kind.items():
-                rec[f"robust[{k}]"] = v
-            recs.append(rec)
+            for r in self.rows
+        ]
         return pd.DataFrame(recs).set_index("controller")
 
     # ------------------------------------------------------------------ Result hooks
@@ -573,7 +537,8 @@ def _converged(traj: Trajectory | None, tolerance: float) -> bool:
     return bool(traj.is_converged(q_tol=tolerance, v_tol=_V_PER_Q * tolerance))
 
 
-def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns:
+def _nominal(label: str, ctrl: Controller, sc: Scenarios, t_final: float) -> ComparisonRow:
+    """The row of ``ctrl`` with its nominal-run columns filled."""
     runs = simulate_many(
         ctrl,
         sc.q0,
@@ -582,34 +547,30 @@ def _nominal(ctrl: Controller, sc: Scenarios, t_final: float) -> _NominalColumns
         keep_trajectories=True,
         n_jobs=sc.n_jobs,
     )
-    err = np.abs(runs.final_error).max(axis=1)
     assert runs.trajectories is not None  # keep_trajectories=True
-    ok = [_converged(t, sc.tolerance) for t in runs.trajectories]
+    good = np.array([_converged(t, sc.tolerance) for t in runs.trajectories], dtype=bool)
+    err = np.abs(runs.final_error).max(axis=1)
     q_star = np.asarray(ctrl.q_star, dtype=float)
-    good = np.array(ok, dtype=bool)
+    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
     # without a converged run no transient is measured: only the final error says what
     # happened (NaN when every run raised, inf when some converged and others raised)
-    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
-    some = bool(good.any())
-    return {
-        "settling_time": float(np.max(runs.settling_time[good])) if some else math.nan,
-        "overshoot": float(max(_overshoot(t, q_star) for t in trajs)) if some else math.nan,
-        "peak_torque": np.max(runs.peak_torque[good], axis=0)
-        if some
-        else np.full(ctrl.robot.m, np.nan),
-        "final_error": float(np.nanmax(err))
-        if np.any(np.isfinite(err))
-        else (math.inf if some else math.nan),
-        "nominal_converged": int(good.sum()),
-        "nominal_runs": len(ok),
-    }
+    some, nan = bool(good.any()), math.nan
+    final = float(np.nanmax(err)) if np.any(np.isfinite(err)) else (math.inf if some else nan)
+    return ComparisonRow(
+        label=label,
+        settling_time=float(np.max(runs.settling_time[good])) if some else nan,
+        overshoot=max((_overshoot(t, q_star) for t in trajs), default=nan),
+        peak_torque=np.max(runs.peak_torque[good], axis=0) if some else np.full(ctrl.robot.m, nan),
+        final_error=final,
+        nominal_converged=int(good.sum()),
+        nominal_runs=len(good),
+    )
 
 
 def _perturbations(
     robot: RobotLike, sc: Scenarios, limit: np.ndarray | None
 ) -> list[tuple[str, str, _Options]]:
     """(kind, label, simulate keywords) of each robustness run per nominal start."""
-    out: list[tuple[str, str, _Options]] = []
     if sc.plants is not None:
         plants = [(str(i), plant) for i, plant in enumerate(sc.plants)]
     elif isinstance(robot, Robot):
@@ -621,47 +582,33 @@ def _perturbations(
         )
     else:
         plants = []
-    for label, plant in plants:
-        out.append(("model", f"plant {label}", {"plant": plant}))
+    out: list[tuple[str, str, _Options]] = [
+        ("model", f"plant {label}", {"plant": plant}) for label, plant in plants
+    ]
     if sc.noise is not None and np.any(np.asarray(sc.noise, dtype=float) > 0):
         noise = sc.noise if np.ndim(sc.noise) == 0 else tuple(np.ravel(sc.noise).tolist())
-        out.append(
-            (
-                "noise",
-                f"noise {noise}",
-                {"feedback": Feedback(control_period=sc.control_period, measurement_noise=noise)},
-            )
-        )
+        feedback = Feedback(control_period=sc.control_period, measurement_noise=noise)
+        out.append(("noise", f"noise {noise}", {"feedback": feedback}))
     if limit is not None:
-        out.append(
-            (
-                "saturation",
-                "torque limit " + np.array2string(limit, precision=4),
-                {"torque_limits": limit},
-            )
-        )
+        label = "torque limit " + np.array2string(limit, precision=4)
+        out.append(("saturation", label, {"torque_limits": limit}))
     return out
 
 
 def _robust(
     ctrl: Controller, sc: Scenarios, perts: list[tuple[str, str, _Options]], t_final: float
 ) -> tuple[list[str], list[str], list[bool]]:
-    kinds, labels, options, q0s = [], [], [], []
-    for i, q0 in enumerate(sc.q0):
-        for kind, label, kw in perts:
-            kinds.append(kind)
-            labels.append(f"q0[{i}], {label}")
-            options.append(dict(kw))
-            q0s.append(q0)
-    if not q0s:
+    runs_of = [(i, kind, label, kw) for i in range(len(sc.q0)) for kind, label, kw in perts]
+    if not runs_of:
         return [], [], []
-    seeds = np.random.SeedSequence(sc.seed).spawn(len(q0s))
-    for opt, s in zip(options, seeds, strict=True):
-        if "feedback" in opt:  # the noisy runs
-            opt["seed"] = int(s.generate_state(1)[0])
+    seeds = np.random.SeedSequence(sc.seed).spawn(len(runs_of))
+    options = [  # the noisy runs get a seed each
+        {**kw, "seed": int(s.generate_state(1)[0])} if "feedback" in kw else dict(kw)
+        for (*_, kw), s in zip(runs_of, seeds, strict=True)
+    ]
     runs = simulate_many(
         ctrl,
-        np.array(q0s),
+        sc.q0[[i for i, *_ in runs_of]],
         options=options,
         t_final=t_final,
         solver=Solver(n_out=101),
@@ -670,59 +617,7 @@ def _robust(
     )
     assert runs.trajectories is not None  # keep_trajectories=True
     ok = [_converged(t, sc.robust_tolerance) for t in runs.trajectories]
-    return kinds, labels, ok
-
-
-def _row(
-    label: str,
-    ctrl: Controller,
-    sc: Scenarios,
-    nominal: _NominalColumns,
-    perts: list[tuple[str, str, _Options]],
-    span: tuple[float, float, str],
-) -> tuple[
-    ComparisonRow, RegionEstimate | None, BasinMap | None, tuple[tuple[str, ...], tuple[bool, ...]]
-]:
-    t_final, decay, how = span
-    notes: list[str] = [] if sc.horizon == "fixed" else [f"horizon: {how}"]
-    region = None
-    _progress.note(f"{label}: certified region")
-    try:
-        region = region_of_attraction(ctrl, sc.domain, samples=sc.region_samples, seed=sc.seed)
-        region_fraction = float(region.fraction)
-    except PidPbcError as exc:
-        region_fraction = math.nan
-        notes.append(f"no certified region: {exc}")
-    _progress.advance()
-    basin = None
-    if sc.grid is not None:
-        _progress.note(f"{label}: basin map")
-        basin = basin_map(
-            ctrl, sc.grid, sc.basin_t_final or t_final, tolerance=sc.tolerance, n_jobs=sc.n_jobs
-        )
-        _progress.advance()
-    _progress.note(f"{label}: robustness runs")
-    kinds, labels, ok = _robust(ctrl, sc, perts, t_final)
-    _progress.advance()
-    _log.info("compare: %s done (region %.3g, robust runs %d)", label, region_fraction, len(ok))
-    by_kind = {
-        k: float(np.mean([o for kk, o in zip(kinds, ok, strict=True) if kk == k]))
-        for k in ROBUST_KINDS
-        if k in kinds
-    }
-    row = ComparisonRow(
-        label=label,
-        **nominal,
-        region_fraction=region_fraction,
-        basin_fraction=math.nan if basin is None else basin.fraction,
-        robust_success=float(np.mean(ok)) if ok else math.nan,
-        robust_by_kind=by_kind,
-        robust_runs=len(ok),
-        t_final=t_final,
-        decay_rate=decay,
-        notes=tuple(notes),
-    )
-    return row, region, basin, (tuple(labels), tuple(ok))
+    return [r[1] for r in runs_of], [f"q0[{i}], {label}" for i, _, label, _ in runs_of], ok
 
 
 def _labels(controllers: Sequence[Controller], labels: object) -> list[str]:
@@ -842,29 +737,63 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
     nominals = []
     for label, c, span in zip(labels, controllers, spans, strict=True):
         _progress.note(f"{label}: nominal runs")
-        nominals.append(_nominal(c, sc, span[0]))
+        nominals.append(_nominal(label, c, sc, span[0]))
         _progress.advance()
     limit = None
     if sc.saturation is not None:
-        peaks = np.array([n["peak_torque"] for n in nominals], dtype=float)
+        peaks = np.array([n.peak_torque for n in nominals], dtype=float)
         limit = sc.saturation * np.nanmin(peaks, axis=0)
         limit = np.where(np.isfinite(limit) & (limit > 0), limit, np.inf)
     perts = _perturbations(controllers[0].robot, sc, limit)
-    rows, regions, basins, outcomes = [], {}, {}, {}
+    rows: list[ComparisonRow] = []
+    regions: dict[str, RegionEstimate] = {}
+    basins: dict[str, BasinMap] = {}
+    outcomes: dict[str, tuple[bool, ...]] = {}
     for label, ctrl, nominal, span in zip(labels, controllers, nominals, spans, strict=True):
-        row, region, basin, (run_labels, ok) = _row(label, ctrl, sc, nominal, perts, span)
+        t_final, decay, how = span
+        notes = [] if sc.horizon == "fixed" else [f"horizon: {how}"]
+        _progress.note(f"{label}: certified region")
+        try:
+            regions[label] = region_of_attraction(
+                ctrl, sc.domain, samples=sc.region_samples, seed=sc.seed
+            )
+        except PidPbcError as exc:
+            notes.append(f"no certified region: {exc}")
+        _progress.advance()
+        if sc.grid is not None:
+            _progress.note(f"{label}: basin map")
+            t_basin = sc.basin_t_final or t_final
+            basins[label] = basin_map(
+                ctrl, sc.grid, t_basin, tolerance=sc.tolerance, n_jobs=sc.n_jobs
+            )
+            _progress.advance()
+        _progress.note(f"{label}: robustness runs")
+        kinds, run_labels, ok = _robust(ctrl, sc, perts, t_final)
+        _progress.advance()
+        outcomes[label] = tuple(ok)
+        fraction = float(regions[label].fraction) if label in regions else math.nan
+        _log.info("compare: %s done (region %.3g, robust runs %d)", label, fraction, len(ok))
+        kind_of, ok_of = np.array(kinds), np.array(ok, dtype=bool)
+        row = replace(
+            nominal,
+            region_fraction=fraction,
+            basin_fraction=basins[label].fraction if label in basins else math.nan,
+            robust_success=float(np.mean(ok)) if ok else math.nan,
+            robust_by_kind={
+                k: float(ok_of[kind_of == k].mean()) for k in ROBUST_KINDS if k in kinds
+            },
+            robust_runs=len(ok),
+            t_final=t_final,
+            decay_rate=decay,
+            notes=tuple(notes),
+        )
         rows.append(row)
-        outcomes[label] = ok
-        if region is not None:
-            regions[label] = region
-        if basin is not None:
-            basins[label] = basin
     return Comparison(
         rows=tuple(rows),
         scenarios=sc,
         basins=basins,
         regions=regions,
-        robust_labels=run_labels if rows else (),
+        robust_labels=tuple(run_labels),
         robust_outcomes=outcomes,
         robot_name=str(controllers[0].robot.name),
         coordinate_names=tuple(controllers[0].robot.coordinate_names),
