@@ -37,7 +37,7 @@ import math
 import warnings
 from collections.abc import Callable, Iterable, Mapping, Sequence, Sized
 from dataclasses import dataclass
-from typing import Any, Protocol, SupportsFloat, TypedDict, cast
+from typing import Any, Protocol, SupportsFloat, cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -189,68 +189,55 @@ def vector(x: object, size: int, what: str, names: Sequence[str] | None = None) 
 def _integer(name: str, value: object, low: int, high: float, accepted: str = "") -> int:
     """An integer (an int, or a float with an integer value) in [low, high]; ``accepted``
     replaces "an integer in [low, high]" in the message."""
-    accepted = accepted or f"an integer in [{low}, {high}]"
-    bad = ConfigurationError(f"{name} must be {accepted}, got {shown(value)}")
-    if isinstance(value, (bool, np.bool_)) or not isinstance(
-        value, (int, np.integer, float, np.floating)
-    ):
-        raise bad
-    if isinstance(value, (float, np.floating)) and not (
-        math.isfinite(value) and float(value).is_integer()
-    ):
-        raise bad
-    if not low <= int(value) <= high:
-        raise bad
-    return int(value)
+    whole = isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+    if isinstance(value, (float, np.floating)):
+        whole = math.isfinite(value) and float(value).is_integer()
+    if not (whole and low <= int(cast(float, value)) <= high):
+        accepted = accepted or f"an integer in [{low}, {high}]"
+        raise ConfigurationError(f"{name} must be {accepted}, got {shown(value)}")
+    return int(cast(float, value))
 
 
-def _positive(name: str, value: object, unit: str = "") -> float:
+def _bounded(
+    name: str, value: object, ok: Callable[[float], bool], accepted: str, unit: str = ""
+) -> float:
+    """A :func:`number` for which ``ok`` holds, else "``name`` must be ``accepted``"."""
     val = number(name, value, unit)
-    if not (math.isfinite(val) and val > 0):
-        raise ConfigurationError(
-            f"{name} must be finite and > 0{' ' + unit if unit else ''}, got {value!r}"
-        )
+    if not ok(val):
+        raise ConfigurationError(f"{name} must be {accepted}, got {value!r}")
     return val
 
 
-def _max_step(value: object) -> float:
-    step = number("max_step", value, "[s]")
-    if not step > 0:
-        raise ConfigurationError(f"max_step must be > 0 [s], got {value!r}")
-    return step
+def _finite_positive(x: float) -> bool:
+    return math.isfinite(x) and x > 0
 
 
-def _time_options(
-    t_final: object, control_period: object, max_step: object
-) -> tuple[float, float, float]:
-    tf = number("t_final", t_final, "[s]")
-    if not (math.isfinite(tf) and tf > 0):
-        raise ConfigurationError(f"t_final must be finite and > 0 [s], got {t_final!r}")
+def _above0(x: float) -> bool:
+    return x > 0
+
+
+def _time_options(t_final: object, period: float | None, step: float) -> tuple[float, float]:
+    """``t_final`` [s] and the period (0.0: continuous), the groups' ``control_period``
+    and ``max_step`` checked against it."""
+    tf = _bounded("t_final", t_final, _finite_positive, "finite and > 0 [s]", "[s]")
     if tf > MAX_T_FINAL:
         raise ConfigurationError(
             f"t_final = {tf:g} s is above the largest horizon {MAX_T_FINAL:g} s: beyond it "
             f"float64 times are spaced more than {MIN_PERIOD:g} s apart, the smallest step "
             "allowed, so the integration could not advance"
         )
-    period = 0.0
-    if control_period is not None:
-        period = number("control_period", control_period, "[s]")
-        if not (math.isfinite(period) and 0 < period <= tf):
-            raise ConfigurationError(
-                f"control_period must be in (0, t_final = {tf:g}] [s], got {control_period!r}"
-            )
-        if period < MIN_PERIOD or tf / period > MAX_TICKS:
-            raise ConfigurationError(
-                f"control_period = {period:g} s is too small: it must be >= {MIN_PERIOD:g} s "
-                f"and give at most {MAX_TICKS:.0e} ticks in t_final = {tf:g} s"
-            )
-    step = _max_step(max_step)
-    if math.isfinite(step) and (step < MIN_PERIOD or tf / step > MAX_TICKS):
+    if period is not None and not (math.isfinite(period) and 0 < period <= tf):
         raise ConfigurationError(
-            f"max_step = {step:g} s is too small: it must be >= {MIN_PERIOD:g} s and give at "
-            f"most {MAX_TICKS:.0e} steps in t_final = {tf:g} s"
+            f"control_period must be in (0, t_final = {tf:g}] [s], got {period!r}"
         )
-    return tf, period, step
+    period = period or 0.0
+    for name, h, what in (("control_period", period, "ticks"), ("max_step", step, "steps")):
+        if h and math.isfinite(h) and (h < MIN_PERIOD or tf / h > MAX_TICKS):
+            raise ConfigurationError(
+                f"{name} = {h:g} s is too small: it must be >= {MIN_PERIOD:g} s and give at "
+                f"most {MAX_TICKS:.0e} {what} in t_final = {tf:g} s"
+            )
+    return tf, period
 
 
 def fixed_steps(t_final: float, period: float, max_step: float) -> int:
@@ -281,22 +268,21 @@ def _check_fixed_steps(tf: float, period: float, step: float, max_steps: int | N
         )
 
 
-def _grid(t_eval: object, n_out: object, t_final: float) -> FloatArray:
+def _grid(t_eval: object, n_out: int, t_final: float) -> FloatArray:
     if t_eval is None:
-        count = _integer("n_out", n_out, 2, MAX_SAMPLES)
-        return np.linspace(0.0, t_final, count)
+        return np.linspace(0.0, t_final, n_out)  # n_out checked by the Solver
     bad = ConfigurationError(
         f"t_eval must be None or increasing times [s] in [0, t_final = {t_final:g}], "
         f"got {shown(t_eval)}"
     )
-    if isinstance(t_eval, (str, bytes, bool, np.bool_)):
+    if isinstance(t_eval, (str, bytes, bool, np.bool_)) or (
+        isinstance(t_eval, np.ndarray) and t_eval.dtype.kind not in "fiu"
+    ):
         raise bad
     try:
         grid = np.asarray(t_eval, dtype=float).reshape(-1)
     except (TypeError, ValueError, OverflowError) as exc:
         raise bad from exc
-    if isinstance(t_eval, np.ndarray) and t_eval.dtype.kind not in "fiu":
-        raise bad
     if grid.size > MAX_SAMPLES:
         raise ConfigurationError(f"t_eval has {grid.size} times; at most {MAX_SAMPLES} allowed")
     if not np.all(np.isfinite(grid)):
@@ -318,26 +304,19 @@ def _ndim(x: object) -> int:
         return -1
 
 
-def _setpoint_items(setpoints: object) -> list[object]:
-    """The set-point changes as a list; ``None`` means none."""
-    if setpoints is None:
-        return []
-    if isinstance(setpoints, (str, bytes, dict)) or not isinstance(setpoints, Iterable):
-        raise ConfigurationError(
-            "setpoints must be a sequence of pairs (time [s], q_star) or None, got "
-            f"{shown(setpoints)}"
-        )
-    return list(setpoints)
-
-
 def _schedule(
     ctrl: Controller, setpoints: object, t_final: float
 ) -> list[tuple[float, FloatArray]]:
     robot = ctrl.robot
     n, m, s = robot.n, robot.m, robot.s
     names = tuple(robot.coordinate_names)
+    if isinstance(setpoints, (str, bytes, dict)) or not isinstance(setpoints, Iterable | None):
+        raise ConfigurationError(
+            "setpoints must be a sequence of pairs (time [s], q_star) or None, got "
+            f"{shown(setpoints)}"
+        )
     schedule: list[tuple[float, FloatArray]] = []
-    for i, item in enumerate(_setpoint_items(setpoints)):
+    for i, item in enumerate(() if setpoints is None else setpoints):
         try:
             t_given, qs = cast("tuple[object, ArrayLike]", item)  # else TypeError, ValueError
             ts = number(f"setpoints[{i}] time", t_given, "[s]")
@@ -388,17 +367,8 @@ def _controllers(
 FORMS = ("integrator", "static")
 
 
-def _form(form: object) -> str | None:
-    if form is not None and form not in FORMS:
-        raise ConfigurationError(f"form must be 'integrator' or 'static', got {form!r}")
-    return form
-
-
-def _with_form(ctrl: Controller, form: object) -> Controller:
-    form = _form(form)
-    if form is None:
-        return ctrl
-    if getattr(ctrl, "form", None) == form:
+def _with_form(ctrl: Controller, form: str | None) -> Controller:
+    if form is None or getattr(ctrl, "form", None) == form:
         return ctrl
     if not callable(getattr(ctrl, "with_form", None)):
         raise ConfigurationError(
@@ -460,62 +430,20 @@ def _initial_state(
     return arr.copy()
 
 
-class _Scalars(TypedDict):
-    method: str
-    rtol: float
-    atol: float
-    det_threshold: float
-    max_state_norm: float
-    max_steps: int | None
-
-
-def _scalar_options(
-    method: str,
-    rtol: object,
-    atol: object,
-    det_threshold: object,
-    max_state_norm: object,
-    max_steps: object,
-) -> _Scalars:
-    if method not in METHODS:
-        raise ConfigurationError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
-    tol_r = _positive("rtol", rtol)
-    tol_a = _positive("atol", atol)
-    thr = number("det_threshold", det_threshold)
-    if not (math.isfinite(thr) and 0 <= thr < 1):
-        raise ConfigurationError(f"det_threshold must be in [0, 1), got {det_threshold!r}")
-    bound = number("max_state_norm", max_state_norm)
-    if not bound > 0:
-        raise ConfigurationError(f"max_state_norm must be > 0, got {max_state_norm!r}")
-    steps = None
-    if max_steps is not None:
-        steps = _integer("max_steps", max_steps, 1, math.inf, "a positive integer or None")
-    return {
-        "method": method,
-        "rtol": tol_r,
-        "atol": tol_a,
-        "det_threshold": thr,
-        "max_state_norm": bound,
-        "max_steps": steps,
-    }
-
-
 def _flag(name: str, value: object) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ConfigurationError(f"{name} must be True or False, got {value!r}")
     return bool(value)
 
 
+def _choice(name: str, value: object, choices: Sequence[str | None], accepted: str = "") -> None:
+    if not (value is None or isinstance(value, str)) or value not in choices:
+        accepted = accepted or "one of " + ", ".join(map(repr, choices))
+        raise ConfigurationError(f"{name} must be {accepted}, got {shown(value)}")
+
+
 #: what ``simulate(..., joint_limits=...)`` accepts
 JOINT_LIMIT_MODES = ("refuse", "warn", "ignore")
-
-
-def _joint_limit_mode(mode: object) -> None:
-    if not isinstance(mode, str) or mode not in JOINT_LIMIT_MODES:
-        raise ConfigurationError(
-            f"joint_limits must be one of {', '.join(map(repr, JOINT_LIMIT_MODES))}, "
-            f"got {shown(mode)}"
-        )
 
 
 def _check_joint_limits(
@@ -532,7 +460,6 @@ def _check_joint_limits(
     limits; ``"warn"`` warns (:class:`~pidpbc_pin.errors.JointLimitWarning`) and goes on;
     ``"ignore"`` checks nothing. Continuous joints and joints without usable limits have none.
     """
-    _joint_limit_mode(mode)
     if mode == "ignore":
         return
     lo, hi = robot.position_limits()
@@ -714,18 +641,28 @@ class Solver:
     record_dissipation: bool = False
 
     def __post_init__(self) -> None:
-        _scalar_options(
-            self.method,
-            self.rtol,
-            self.atol,
-            self.det_threshold,
-            self.max_state_norm,
-            self.max_steps,
-        )
-        _max_step(self.max_step)
+        if self.method not in METHODS:
+            raise ConfigurationError(
+                f"unknown method {self.method!r}; expected one of {', '.join(METHODS)}"
+            )
+        steps = self.max_steps
+        checked = {  # each field in the form the run computes with
+            "rtol": _bounded("rtol", self.rtol, _finite_positive, "finite and > 0"),
+            "atol": _bounded("atol", self.atol, _finite_positive, "finite and > 0"),
+            "det_threshold": _bounded(
+                "det_threshold", self.det_threshold, lambda x: 0 <= x < 1, "in [0, 1)"
+            ),
+            "max_state_norm": _bounded("max_state_norm", self.max_state_norm, _above0, "> 0"),
+            "max_steps": None
+            if steps is None
+            else _integer("max_steps", steps, 1, math.inf, "a positive integer or None"),
+            "max_step": _bounded("max_step", self.max_step, _above0, "> 0 [s]", "[s]"),
+            "record_dissipation": _flag("record_dissipation", self.record_dissipation),
+        }
         if self.t_eval is None:
-            _integer("n_out", self.n_out, 2, MAX_SAMPLES)
-        _flag("record_dissipation", self.record_dissipation)
+            checked["n_out"] = _integer("n_out", self.n_out, 2, MAX_SAMPLES)
+        for name, value in checked.items():
+            object.__setattr__(self, name, value)
 
 
 @dataclass(frozen=True)
@@ -768,8 +705,9 @@ class Feedback:
 
     def __post_init__(self) -> None:
         if self.control_period is not None:
-            number("control_period", self.control_period, "[s]")
-        _form(self.form)
+            period = number("control_period", self.control_period, "[s]")
+            object.__setattr__(self, "control_period", period)
+        _choice("form", self.form, (None, *FORMS), "'integrator' or 'static'")
         _one_initial_state(self.xi0, self.z1_0, self.z2_0)
 
 
@@ -797,8 +735,8 @@ class Physics:
     joint_limits: str = "refuse"
 
     def __post_init__(self) -> None:
-        _flag("damping", self.damping)
-        _joint_limit_mode(self.joint_limits)
+        object.__setattr__(self, "damping", _flag("damping", self.damping))
+        _choice("joint_limits", self.joint_limits, JOINT_LIMIT_MODES)
 
 
 #: The groups by the keyword of :func:`~pidpbc_pin.simulate` that takes each.
@@ -834,30 +772,26 @@ def resolve(kw: Mapping[str, Any], stacklevel: int = 2, complete: bool = True) -
         if key not in DEPRECATED and key not in KEYWORDS:
             raise TypeError(f"simulate() got an unexpected keyword argument {key!r}")
     old = {key: out.pop(key) for key in list(out) if key in DEPRECATED}
-    moved: dict[str, dict[str, Any]] = {}
+    moved = {group: {k: v for k, v in old.items() if DEPRECATED[k] == group} for group in GROUPS}
     for group, cls in GROUPS.items():
-        value = out.get(group)
+        value, fields = out.get(group), moved[group]
         if value is not None and not isinstance(value, cls):
             raise ConfigurationError(
                 f"{group} must be a pidpbc_pin.{cls.__name__} or None, got {shown(value)}"
             )
-        fields = {key: val for key, val in old.items() if DEPRECATED[key] == group}
         if fields and value is not None:
-            names = ", ".join(fields)
-            are = "is a field" if len(fields) == 1 else "are fields"
+            one = len(fields) == 1
             raise ConfigurationError(
                 f"simulate() got {', '.join(f'{k}=' for k in fields)} and {group}= together: "
-                f"{names} {are} of the {cls.__name__}; give "
-                f"{'it' if len(fields) == 1 else 'them'} inside the group: "
+                f"{', '.join(fields)} {'is a field' if one else 'are fields'} of the "
+                f"{cls.__name__}; give {'it' if one else 'them'} inside the group: "
                 f"{group}={cls.__name__}(..., " + ", ".join(f"{k}=..." for k in fields) + ")"
             )
-        if fields:
-            moved[group] = fields
     if old:
         warn_deprecated(old, stacklevel + 1)
     for group, cls in GROUPS.items():
-        if group in moved or (complete and out.get(group) is None):
-            out[group] = cls(**moved.get(group, {}))
+        if moved[group] or (complete and out.get(group) is None):
+            out[group] = cls(**moved[group])
     return out
 
 
@@ -888,8 +822,7 @@ def given(kw: Mapping[str, Any], name: str) -> bool:
     group = kw.get(DEPRECATED[name])
     if not isinstance(group, GROUPS[DEPRECATED[name]]):  # None, or refused by resolve()
         return False
-    value = getattr(group, name)
-    default = next(f.default for f in dataclasses.fields(group) if f.name == name)
+    value, default = getattr(group, name), getattr(type(group), name)  # the field's default
     return not (value is default or (type(value) in (int, float, bool) and value == default))
 
 
@@ -898,38 +831,13 @@ def set_field(kw: Mapping[str, Any], name: str, value: object) -> dict[str, Any]
     spelling ``kw`` uses: the deprecated keyword where ``kw`` already gives one of that
     group's (it then warns once, in simulate, with the caller's own), else inside the group
     (a copy of the one given, or the defaults)."""
-    out = dict(kw)
-    key = DEPRECATED[name]
+    out, key = dict(kw), DEPRECATED[name]
+    group = GROUPS[key]() if out.get(key) is None else out[key]
     if any(DEPRECATED.get(k) == key for k in out):
         out[name] = value
-        return out
-    group = out.get(key)
-    if group is None:
-        group = GROUPS[key]()
-    if isinstance(group, GROUPS[key]):  # else resolve() refuses it, naming the group
+    elif isinstance(group, GROUPS[key]):  # else resolve() refuses it, naming the group
         out[key] = dataclasses.replace(cast(Any, group), **{name: value})
     return out
-
-
-def plant_options(
-    nominal: Robot, kw: Mapping[str, Any], physics: Physics, feedback: Feedback, period: float
-) -> dict[str, Any]:
-    """Validated plant keywords of :func:`~pidpbc_pin.simulate` (see :class:`Plant`)."""
-    plant = kw["plant"]
-    if plant is None:
-        plant = nominal
-    elif plant is not nominal:
-        _check_same_joints(nominal, plant)
-    # None stays None (fresh noise, as default_rng(None)); a Generator is drawn from once
-    seed = None if kw["seed"] is None else validation.seed(kw["seed"])
-    return {
-        "plant": plant,
-        "damping": bool(physics.damping),
-        "disturbance": _disturbance(physics.disturbance, nominal.m),
-        "noise_std": _noise(feedback.measurement_noise, nominal.n, period),
-        "seed": seed,
-        "torque_limits": _torque_limits(kw["torque_limits"], plant),
-    }
 
 
 def make_options(
@@ -941,7 +849,8 @@ def make_options(
     kw: Mapping[str, Any],
 ) -> Options:
     """Validate the arguments of :func:`~pidpbc_pin.simulate` (``kw``: its keywords, the
-    groups or their deprecated fields, see :func:`resolve`)."""
+    groups or their deprecated fields, see :func:`resolve`); the groups checked their
+    fields when they were made."""
     kw = resolve(kw, stacklevel=3)
     solver: Solver = kw["solver"]
     feedback: Feedback = kw["feedback"]
@@ -952,47 +861,43 @@ def make_options(
     names = tuple(robot.coordinate_names)
     q0 = vector(q0, robot.n, "q0", names)
     v0 = np.zeros(robot.n) if v0 is None else vector(v0, robot.n, "v0", names)
-    tf, period, step = _time_options(t_final, feedback.control_period, solver.max_step)
-    scalars = _scalar_options(
-        solver.method,
-        solver.rtol,
-        solver.atol,
-        solver.det_threshold,
-        solver.max_state_norm,
-        solver.max_steps,
-    )
+    tf, period = _time_options(t_final, feedback.control_period, solver.max_step)
     progress = kw["progress"]
     if progress is not None and not callable(progress):
         raise ConfigurationError(
             f"progress must be callable as progress(t, t_final) or None, got {progress!r}"
         )
     engine = kw["engine"]
-    if engine not in ENGINE_NAMES:
-        raise ConfigurationError(
-            f"engine must be one of {', '.join(map(repr, ENGINE_NAMES))}, got {engine!r}"
-        )
+    _choice("engine", engine, ENGINE_NAMES)
     schedule = _schedule(ctrl, setpoints, tf)
     if engine == "pinocchio":  # MuJoCo's steps are not counted against max_steps
-        _check_fixed_steps(tf, period, step, scalars["max_steps"])
+        _check_fixed_steps(tf, period, solver.max_step, solver.max_steps)
     _check_joint_limits(robot, q0, ctrl.q_star, schedule, physics.joint_limits)
-    grid = _grid(solver.t_eval, solver.n_out, tf)
-    xi0 = _initial_state(ctrl, q0, v0, feedback.xi0, feedback.z1_0, feedback.z2_0)
-    controllers = _controllers(ctrl, schedule)
-    plant = plant_options(robot, kw, physics, feedback, period)
+    plant = robot if kw["plant"] is None else kw["plant"]
+    if plant is not robot:
+        _check_same_joints(robot, plant)
     return Options(
         ctrl=ctrl,
-        controllers=controllers,
+        controllers=_controllers(ctrl, schedule),
         bounds=(0.0, *(ts for ts, _ in schedule), tf),
         q0=q0,
         v0=v0,
-        xi0=xi0,
+        xi0=_initial_state(ctrl, q0, v0, feedback.xi0, feedback.z1_0, feedback.z2_0),
         t_final=tf,
-        grid=grid,
+        grid=_grid(solver.t_eval, solver.n_out, tf),
         period=period,
-        max_step=step,
         progress=progress,
-        record_dissipation=bool(solver.record_dissipation),
         engine=engine,
-        **scalars,
-        **plant,
+        **{f: getattr(solver, f) for f in _SOLVER_FIELDS},
+        plant=plant,
+        damping=physics.damping,
+        disturbance=_disturbance(physics.disturbance, robot.m),
+        noise_std=_noise(feedback.measurement_noise, robot.n, period),
+        # None stays None (fresh noise, as default_rng(None)); a Generator is drawn from once
+        seed=None if kw["seed"] is None else validation.seed(kw["seed"]),
+        torque_limits=_torque_limits(kw["torque_limits"], plant),
     )
+
+
+#: The fields of :class:`Solver` that :class:`Options` holds as they are.
+_SOLVER_FIELDS = [f.name for f in dataclasses.fields(Solver) if f.name not in ("t_eval", "n_out")]
