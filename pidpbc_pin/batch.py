@@ -45,7 +45,7 @@ import uuid
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import (
     TYPE_CHECKING,
     Any,
@@ -70,12 +70,14 @@ from .simulation import STATUSES, Controller, Trajectory, simulate
 from .simulation.options import (
     DEPRECATED,
     GROUPS,
+    KEYWORDS,
     make_options,
     resolve,
     set_field,
     warn_deprecated,
 )
 from .simulation.options import given as field_given
+from .simulation.trajectory import check_settling
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -723,30 +725,22 @@ def _batch_size(sizes: Mapping[str, int]) -> int:
     return distinct[0] if distinct else 1
 
 
-def _check_keywords(keys: Iterable[str], what: str, accepted: set[str] | None) -> None:
+#: simulate()'s keywords after (ctrl, q0, v0), the deprecated ones included.
+_ACCEPTED = {*KEYWORDS, *DEPRECATED}
+
+
+def _check_keywords(keys: Iterable[str], what: str) -> None:
     for key in keys:
         if key in _RESERVED:
             raise ConfigurationError(
                 f"{what} cannot set {key!r}: simulate_many passes ctrl, q0 (from q0s) and v0 "
                 "(from v0s) itself"
             )
-        if accepted is not None and key not in accepted:
+        if key not in _ACCEPTED:
             raise ConfigurationError(
                 f"{what} has {key!r}, which simulate() does not accept; it accepts "
-                + ", ".join(sorted(accepted))
+                + ", ".join(sorted(_ACCEPTED))
             )
-
-
-def _simulate_keywords() -> set[str] | None:
-    """simulate()'s keyword names, its deprecated ones included (``**deprecated`` takes
-    exactly those of :data:`~pidpbc_pin.simulation.options.DEPRECATED`)."""
-    params = inspect.signature(simulate).parameters.values()
-    return {
-        p.name
-        for p in params
-        if p.kind not in (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.VAR_KEYWORD)
-        and p.name not in _RESERVED
-    } | set(DEPRECATED)
 
 
 def _spawn_seeds(seed: int, N: int) -> list[int]:
@@ -760,18 +754,6 @@ def _is_one_seed(value: object) -> bool:
     return isinstance(value, (int, np.integer, np.random.Generator, np.random.SeedSequence))
 
 
-def _resolve_seeds(common: Keywords, extras: list[Keywords]) -> None:
-    """Every ``seed`` of the batch as the integer it stands for, here in the caller's
-    process and in input order (:func:`~pidpbc_pin.validation.seed`): a Generator is drawn
-    from once per run that names it, so the runs do not depend on which worker gets a copy
-    of it, and a bad seed is refused before any run starts."""
-    if common.get("seed") is not None:
-        common["seed"] = validation.seed(common["seed"])
-    for i, extra in enumerate(extras):
-        if extra.get("seed") is not None:
-            extra["seed"] = validation.seed(extra["seed"], f"the seed of run {i}")
-
-
 @dataclass
 class _Plan:
     """The validated batch: N runs, their initial states and per-run keywords."""
@@ -780,7 +762,7 @@ class _Plan:
     v0s: np.ndarray
     extras: list[Keywords]
     common: Keywords
-    settling: Settling = field(default_factory=lambda: Settling(band=0.02))
+    settling: Settling
 
     @property
     def N(self) -> int:
@@ -804,8 +786,7 @@ def _plan(
             f"{type(ctrl).__name__}"
         )
     n, names = robot.n, tuple(robot.coordinate_names)
-    accepted = _simulate_keywords()
-    _check_keywords(common, "the common keywords", accepted)
+    _check_keywords(common, "the common keywords")
     q = _vectors(q0s, "q0s", n, names)
     v = np.zeros((1, n)) if v0s is None else _vectors(v0s, "v0s", n, names)
     lists: dict[str, list[object]] = {}
@@ -813,11 +794,6 @@ def _plan(
         if value is None:
             continue
         key = _PER_RUN[arg]
-        if accepted is not None and key not in accepted:
-            raise ConfigurationError(
-                f"{arg}= needs simulate({key}=...), which this version of simulate() does "
-                "not accept"
-            )
         if key in common or (key in DEPRECATED and field_given(common, key)):
             raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
         if arg == "seeds" and _is_one_seed(value):
@@ -834,13 +810,24 @@ def _plan(
             "N >= 1, or one configuration for a single run)"
         )
     given = {_PER_RUN[a] for a, val in per_run.items() if val is not None}
-    extras = _extras(lists, N, given, accepted)
+    extras = _extras(lists, N, given)
     seeds = per_run.get("seeds")
     if _is_one_seed(seeds):
         for i, seed in enumerate(_spawn_seeds(cast(int, seeds), N)):
             extras[i]["seed"] = seed
-    _resolve_seeds(common, extras)
-    _own_plant_travels_with_the_controller(robot, common, extras)
+    for i, keywords in enumerate((common, *extras)):
+        # Every seed as the integer it stands for, here and in input order: a Generator is
+        # drawn from once per run that names it (whichever worker gets a copy of it), and a
+        # bad seed is refused before any run starts.
+        if keywords.get("seed") is not None:
+            what = f"the seed of run {i - 1}" if i else "seed"
+            keywords["seed"] = validation.seed(keywords["seed"], what)
+        # plant= the controller's own robot (simulate()'s default) would reach a worker as
+        # a copy, not as the robot of its copy of the controller; simulate() takes the plant
+        # for the model only when it *is* that robot, so the run would differ in the last
+        # bits from the one made in this process: drop it.
+        if keywords.get("plant") is robot:
+            del keywords["plant"]
     return _Plan(
         np.broadcast_to(q, (N, n)).copy(),
         np.broadcast_to(v, (N, n)).copy(),
@@ -850,24 +837,7 @@ def _plan(
     )
 
 
-def _own_plant_travels_with_the_controller(
-    robot: object, common: Keywords, extras: list[Keywords]
-) -> None:
-    """Drop ``plant=`` where it is the controller's own robot (simulate()'s default, the
-    nominal plant).
-
-    Sent to a worker on its own, that robot would arrive as a copy, not as the robot of the
-    worker's copy of the controller, and simulate() takes the plant for the model only when
-    it *is* the controller's robot (it then reads qdd off the recorded signals): the run
-    would differ in the last bits from the one made in this process."""
-    for keywords in (common, *extras):
-        if keywords.get("plant") is robot:
-            del keywords["plant"]
-
-
-def _extras(
-    lists: Mapping[str, list[object]], N: int, given: set[str], accepted: set[str] | None
-) -> list[Keywords]:
+def _extras(lists: Mapping[str, list[object]], N: int, given: set[str]) -> list[Keywords]:
     """Each run's own simulate() keywords, from the per-run lists (all of length N)."""
     extras: list[Keywords] = [{} for _ in range(N)]
     for arg, values in lists.items():
@@ -883,7 +853,7 @@ def _extras(
                 raise ConfigurationError(
                     f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
                 )
-            _check_keywords(val, f"options[{i}]", accepted)
+            _check_keywords(val, f"options[{i}]")
             clash = {k for k in given if k in val or (k in DEPRECATED and field_given(val, k))}
             if clash:
                 raise ConfigurationError(
@@ -912,20 +882,12 @@ def _settling(settling: Mapping[str, object] | None) -> Settling:
             f"settling has {sorted(unknown)}; Trajectory.settling_time accepts "
             + ", ".join(sorted(accepted))
         )
-    band = settling.get("band", 0.02)
-    if not (isinstance(band, (int, float, np.floating)) and math.isfinite(band) and band > 0):
-        raise ConfigurationError(f"settling band must be finite and > 0, got {band!r}")
-    absolute = settling.get("absolute")
-    if absolute is not None:
-        b = np.asarray(absolute, dtype=float)
-        if np.any(b <= 0) or not np.all(np.isfinite(b)):
-            raise ConfigurationError(
-                f"settling absolute band must be finite and > 0, got {absolute!r}"
-            )
-    if settling.get("reference", "initial") not in ("initial", "peak"):
-        raise ConfigurationError(
-            f"settling reference must be 'initial' or 'peak', got {settling['reference']!r}"
-        )
+    check_settling(
+        settling.get("band", 0.02),
+        settling.get("absolute"),
+        settling.get("reference", "initial"),
+        "settling ",
+    )
     return cast(Settling, dict(settling))  # keys checked against settling_time's, values above
 
 
@@ -990,11 +952,6 @@ def _validate_common(ctrl: Controller, plan: _Plan) -> None:
 
 
 # ---------------------------------------------------------------------------- backends
-def _chunks(plan: _Plan, size: int) -> list[_Chunk]:
-    jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
-    return [jobs[k : k + size] for k in range(0, len(jobs), size)]
-
-
 def _progress_bar(show: bool | None, total: int, tasks: int) -> _progress.Bar | None:
     """A tqdm bar counting runs, or None. ``None``: shown when stderr is a terminal and the
     batch has more than one task."""
@@ -1012,20 +969,6 @@ def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _progress.Bar | No
         out.append(rows)
         if bar is not None:
             bar.update(len(rows.run))
-
-
-def _run_serial(
-    ctrl: Controller,
-    plan: _Plan,
-    chunks: list[_Chunk],
-    keep: bool,
-    out: list[_Rows],
-    bar: _progress.Bar | None,
-) -> None:
-    # one run a call, so that Ctrl-C keeps every run finished before it (a row costs its
-    # packing, about 10 us, beside a run's milliseconds)
-    runs = (_run_chunk(ctrl, plan.common, [job], keep, plan.settling) for c in chunks for job in c)
-    _collect(runs, out, bar)
 
 
 def _run_joblib(
@@ -1317,7 +1260,8 @@ def simulate_many(
     kind, client, workers = _backend(backend, n_jobs, plan.N)
     _validate_common(ctrl, plan)
     size = _chunk_size(chunk_size, plan.N, workers)
-    chunks = _chunks(plan, size)
+    jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
+    chunks = [jobs[k : k + size] for k in range(0, plan.N, size)]
     shipped = None if kind == "serial" else _ship(ctrl)  # pickled once, before any run
     keep = bool(keep_trajectories)
     rows: list[_Rows] = []  # the tasks' rows, as they come back
@@ -1331,14 +1275,13 @@ def simulate_many(
     t0 = time.perf_counter()
     try:
         with _sigterm_exits():
-            if client is not None:  # kind == "dask"
-                assert shipped is not None
-                _run_dask(shipped, plan, chunks, keep, rows, bar, client)
-            elif kind == "joblib":
-                assert shipped is not None
+            if shipped is None:  # one run a call, so that Ctrl-C keeps every run done before
+                done = (_run_chunk(ctrl, plan.common, [job], keep, plan.settling) for job in jobs)
+                _collect(done, rows, bar)
+            elif client is None:
                 _run_joblib(shipped, plan, chunks, keep, rows, bar, workers)
             else:
-                _run_serial(ctrl, plan, chunks, keep, rows, bar)
+                _run_dask(shipped, plan, chunks, keep, rows, bar, client)
     except KeyboardInterrupt as exc:
         why = "the batch was interrupted (KeyboardInterrupt) before this run came back"
         raise BatchInterrupted(table(why)) from exc

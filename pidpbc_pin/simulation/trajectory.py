@@ -480,24 +480,15 @@ class Trajectory:
         """
         if len(self) < 2:
             return float("nan")
+        check_settling(band, absolute, reference)
         idx = self._index(coordinates)
         e = np.abs(self.q[:, idx] - self.q_star[-1, idx])
         if absolute is not None:
-            b = np.broadcast_to(np.asarray(absolute, dtype=float), (len(idx),)).copy()
-            if np.any(b <= 0) or not np.all(np.isfinite(b)):
-                raise ConfigurationError(f"absolute band must be finite and > 0, got {absolute!r}")
+            b = np.broadcast_to(np.asarray(absolute, dtype=float), (len(idx),))
+        elif reference == "initial":
+            b = band * np.where(e[0] > 0, e[0], e.max(axis=0))
         else:
-            if not (math.isfinite(band) and band > 0):
-                raise ConfigurationError(f"band must be finite and > 0, got {band!r}")
-            if reference == "initial":
-                ref = np.where(e[0] > 0, e[0], e.max(axis=0))
-            elif reference == "peak":
-                ref = e.max(axis=0)
-            else:
-                raise ConfigurationError(
-                    f"reference must be 'initial' or 'peak', got {reference!r}"
-                )
-            b = band * ref
+            b = band * e.max(axis=0)
         return _settle_time(self.t, e, b)
 
     def segments(self) -> list[Trajectory]:
@@ -711,23 +702,15 @@ class Trajectory:
         col_units: dict[str, str] = {}
         for key in signals:
             arr = np.asarray(getattr(self, key))
-            if key == "K":
-                for i in range(arr.shape[1]):
-                    for j in range(arr.shape[2]):
-                        cols[f"K[{i},{j}]"] = arr[:, i, j]
-            elif key == "xi":
-                for i in range(arr.shape[1]):
-                    cols[f"xi[{i}]"] = arr[:, i]
-            elif arr.ndim == 2:
-                labels = names if key in ("q", "q_star", "v", "qdd") else act
-                for i, lab in enumerate(labels):
-                    cols[f"{key}[{lab}]"] = arr[:, i]
-                    if key in units:
-                        col_units[f"{key}[{lab}]"] = units[key][i]
-            else:
-                cols[key] = arr
+            dims = _DIMS.get(key, ("actuated",))
+            for idx in np.ndindex(arr.shape[1:]):  # q[joint], tau[joint]; K[i,j], xi[i]; H_d
+                if dims in (("coordinate",), ("actuated",)):
+                    col = f"{key}[{(names if dims == ('coordinate',) else act)[idx[0]]}]"
+                else:
+                    col = f"{key}[{','.join(map(str, idx))}]" if idx else key
+                cols[col] = arr[(slice(None), *idx)]
                 if key in units:
-                    col_units[key] = units[key][0]
+                    col_units[col] = units[key][idx[0] if idx else 0]
         return cols, col_units
 
     def to_pandas(self, signals: Iterable[str] | str | None = None) -> pd.DataFrame:
@@ -810,17 +793,7 @@ class Trajectory:
         for key in keys:
             arr = np.array(getattr(self, key), dtype=float)
             attrs = {"units": joined(units[key])} if key in units else {}
-            if key in ("q", "q_star", "v", "qdd"):
-                dims: tuple[str, ...] = ("t", "coordinate")
-            elif key == "K":
-                dims = ("t", "actuated", "actuated_j")
-            elif key == "xi":
-                dims = ("t", "xi_index")
-            elif arr.ndim == 2:
-                dims = ("t", "actuated")
-            else:
-                dims = ("t",)
-            data[key] = xr.Variable(dims, arr, attrs=attrs)
+            data[key] = xr.Variable(("t", *_DIMS.get(key, ("actuated",))), arr, attrs=attrs)
         coords: dict[str, Any] = {
             "t": xr.Variable(("t",), np.array(self.t, dtype=float), attrs={"units": "s"}),
             "coordinate": list(names),
@@ -831,6 +804,16 @@ class Trajectory:
         return xr.Dataset(
             data, coords=coords, attrs={"robot_name": self.robot_name, "status": self.status}
         )
+
+
+#: The dimensions of each signal of :attr:`Trajectory.TABLE_SIGNALS` after ``t`` (of the
+#: others: ``actuated``, the last m coordinates).
+_DIMS: dict[str, tuple[str, ...]] = {
+    **dict.fromkeys(("q", "q_star", "v", "qdd"), ("coordinate",)),
+    **dict.fromkeys(("det_K", "H_d", "U", "dissipation"), ()),
+    "K": ("actuated", "actuated_j"),
+    "xi": ("xi_index",),
+}
 
 
 def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
@@ -849,6 +832,24 @@ def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
         frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 and math.isfinite(e0) else 1.0
         t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
     return float(t_s - t[0])
+
+
+def check_settling(band: object, absolute: object, reference: object, what: str = "") -> None:
+    """The bands of :meth:`Trajectory.settling_time` (``what``: a prefix of the messages):
+    ``absolute`` finite and > 0, else ``band`` finite and > 0 and ``reference`` one of
+    ``"initial"``, ``"peak"``."""
+    if absolute is not None:
+        b = np.asarray(absolute, dtype=float)
+        if np.any(b <= 0) or not np.all(np.isfinite(b)):
+            raise ConfigurationError(
+                f"{what}absolute band must be finite and > 0, got {absolute!r}"
+            )
+        return
+    real = isinstance(band, (int, float, np.integer, np.floating)) and not isinstance(band, bool)
+    if not (real and math.isfinite(cast(float, band)) and cast(float, band) > 0):
+        raise ConfigurationError(f"{what}band must be finite and > 0, got {band!r}")
+    if reference not in ("initial", "peak"):
+        raise ConfigurationError(f"{what}reference must be 'initial' or 'peak', got {reference!r}")
 
 
 def _last_segment_start(t: np.ndarray) -> int:
