@@ -25,7 +25,7 @@ from .closed_loop import (
     stop_message,
 )
 from .continuous import run_continuous
-from .options import Feedback, Options, Physics, Solver, make_options, resolve
+from .options import Feedback, Options, Physics, Solver, make_options
 from .protocol import Controller
 from .sampled import run_sampled
 from .trajectory import Trajectory
@@ -242,11 +242,10 @@ def simulate(
         SimulationError: a set point that is not assignable, or a control law already
             singular at the initial state.
     """
-    kw = dict(locals())
+    kw = dict(locals(), **deprecated)
     for name in ("ctrl", "q0", "v0", "t_final", "setpoints", "deprecated"):
-        kw.pop(name)
-    kw = resolve({**kw, **deprecated}, stacklevel=2)  # the warning names the caller's line
-    opts = make_options(ctrl, q0, v0, t_final, setpoints, kw)
+        del kw[name]
+    opts = make_options(ctrl, q0, v0, t_final, setpoints, kw)  # its warnings name our caller
     runner = ENGINES.get(opts.engine)
     if runner is None:
         raise ConfigurationError(

@@ -324,6 +324,9 @@ class Trajectory:
     def _meta(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self._META}
 
+    def _arrays(self) -> dict[str, np.ndarray | None]:
+        return {name: getattr(self, name) for name in self._ARRAYS}
+
     # ------------------------------------------------------------------ basics
     @property
     def success(self) -> bool:
@@ -500,15 +503,10 @@ class Trajectory:
         return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
     def _slice(self, sl: slice) -> Trajectory:
-        kw: dict[str, Any] = {}
-        for name in self._ARRAYS:
-            arr = getattr(self, name)
-            kw[name] = None if arr is None else arr[sl]
+        kw = {n: None if a is None else a[sl] for n, a in self._arrays().items()}
         t = kw["t"]
         inside = tuple(ts for ts in self.setpoint_times if t[0] < ts <= t[-1])
-        meta = self._meta()
-        meta["setpoint_times"] = inside
-        return Trajectory(**kw, **meta)
+        return Trajectory(**kw, **{**self._meta(), "setpoint_times": inside})
 
     def sample(self, t: float | Sequence[float] | np.ndarray) -> Trajectory:
         """The trajectory interpolated at times ``t`` [s] (scalar or array within the run).
@@ -530,10 +528,10 @@ class Trajectory:
         segs = self.segments()
         starts = np.array([s.t[0] for s in segs])
         which = np.clip(np.searchsorted(starts, tq, side="right") - 1, 0, len(segs) - 1)
-        out: dict[str, np.ndarray | None] = {}
-        for name in self._ARRAYS:
-            arr = getattr(self, name)
-            out[name] = None if arr is None else np.empty((tq.size,) + arr.shape[1:])
+        out = {
+            n: None if a is None else np.empty(tq.shape + a.shape[1:])
+            for n, a in self._arrays().items()
+        }
         out["t"] = tq.copy()
         for k, seg in enumerate(segs):
             mask = which == k
@@ -545,10 +543,8 @@ class Trajectory:
                 arr, dst = getattr(seg, name), out[name]
                 if arr is None or dst is None:
                     continue
-                if len(ts) == 1:
+                if len(ts) == 1 or name == "q_star":  # constant within a segment
                     dst[mask] = arr[0]
-                elif name == "q_star":
-                    dst[mask] = arr[np.clip(np.searchsorted(ts, x, side="right") - 1, 0, None)]
                 elif name in ("q", "v"):
                     deriv = seg.v if name == "q" else seg.qdd
                     dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(x)
@@ -572,9 +568,7 @@ class Trajectory:
         path = check_output_path(path, "path")
         if not path.endswith(".npz") and not _is_stream(path):
             path += ".npz"
-        arrays: dict[str, Any] = {
-            n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None
-        }
+        arrays = {n: a for n, a in self._arrays().items() if a is not None}
         meta: dict[str, Any] = {name: np.array(getattr(self, name)) for name in _NPZ_TEXT}
         meta.update(
             coordinate_names=np.array(self.coordinate_names, dtype=str),
