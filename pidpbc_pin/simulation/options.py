@@ -383,22 +383,9 @@ class _InitialParts(Protocol):
     def initial_state(self, q0: FloatArray, v0: FloatArray, **parts: FloatArray) -> ArrayLike: ...
 
 
-def _one_initial_state(xi0: object, z1_0: object, z2_0: object) -> None:
-    if xi0 is not None and (z1_0 is not None or z2_0 is not None):
-        raise ConfigurationError("give either xi0 or z1_0 / z2_0, not both")
-
-
-def _initial_state(
-    ctrl: Controller,
-    q0: FloatArray,
-    v0: FloatArray,
-    xi0: ArrayLike | None,
-    z1_0: ArrayLike | None,
-    z2_0: ArrayLike | None,
-) -> FloatArray:
-    k = int(ctrl.state_size)
-    if xi0 is not None:
-        _one_initial_state(xi0, z1_0, z2_0)
+def _initial_state(ctrl: Controller, q0: FloatArray, v0: FloatArray, fb: Feedback) -> FloatArray:
+    k, xi0, z1_0, z2_0 = int(ctrl.state_size), fb.xi0, fb.z1_0, fb.z2_0
+    if xi0 is not None:  # without z1_0, z2_0 (Feedback checked)
         return vector(np.atleast_1d(xi0) if k else np.asarray(xi0, float).reshape(-1), k, "xi0")
     xi: ArrayLike
     if z1_0 is None and z2_0 is None:
@@ -484,11 +471,9 @@ def _check_joint_limits(
 
 
 def _check_same_joints(nominal: Robot, plant: Robot) -> None:
-    for name in ("n", "s", "m", "coordinate_names", "joint_kinds", "generalized_forward_dynamics"):
-        if not hasattr(plant, name):
-            raise ConfigurationError(
-                f"plant must be a pidpbc_pin.Robot, got {type(plant).__name__}"
-            )
+    members = ("n", "s", "m", "coordinate_names", "joint_kinds", "generalized_forward_dynamics")
+    if not all(hasattr(plant, name) for name in members):
+        raise ConfigurationError(f"plant must be a pidpbc_pin.Robot, got {type(plant).__name__}")
     a, b = tuple(nominal.coordinate_names), tuple(plant.coordinate_names)
     if a != b or nominal.s != plant.s:
         raise ConfigurationError(
@@ -554,17 +539,10 @@ def _torque_limits(value: object, plant: Robot) -> np.ndarray | None:
     if value is None:
         return None
     s, m = plant.s, plant.m
-    if isinstance(value, str):
-        if value != "urdf":
-            raise ConfigurationError(
-                f"torque_limits must be None, 'urdf' or {m} limits > 0, got {value!r}"
-            )
+    if isinstance(value, str) and value == "urdf":
         lim = np.asarray(plant.effort_limits, dtype=float)[s:]
-        bad = [
-            j
-            for j, x in zip(plant.coordinate_names[s:], lim, strict=True)
-            if not (np.isfinite(x) and x > 0)
-        ]
+        names = plant.coordinate_names[s:]
+        bad = [j for j, x in zip(names, lim, strict=True) if not (np.isfinite(x) and x > 0)]
         if bad:
             raise ConfigurationError(
                 f"torque_limits='urdf': the URDF of {plant.name!r} gives no finite effort limit "
@@ -572,16 +550,16 @@ def _torque_limits(value: object, plant: Robot) -> np.ndarray | None:
             )
         return lim.copy()
     invalid = ConfigurationError(
-        f"torque_limits must be {m} limits > 0 [N] or [N m] (inf: none) or 'urdf', got "
+        f"torque_limits must be None, 'urdf' or {m} limits > 0 [N] or [N m] (inf: none), got "
         f"{shown(value)}"
     )
-    if isinstance(value, (bool, np.bool_)):
+    if isinstance(value, (str, bool, np.bool_)):
         raise invalid
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
         raise invalid from exc
-    arr = np.broadcast_to(arr, (m,)).copy() if arr.ndim == 0 else arr.reshape(-1)
+    arr = np.broadcast_to(arr, (m,)) if arr.ndim == 0 else arr.reshape(-1)
     if arr.shape != (m,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
         raise invalid
     return arr.copy()
@@ -708,7 +686,8 @@ class Feedback:
             period = number("control_period", self.control_period, "[s]")
             object.__setattr__(self, "control_period", period)
         _choice("form", self.form, (None, *FORMS), "'integrator' or 'static'")
-        _one_initial_state(self.xi0, self.z1_0, self.z2_0)
+        if self.xi0 is not None and (self.z1_0 is not None or self.z2_0 is not None):
+            raise ConfigurationError("give either xi0 or z1_0 / z2_0, not both")
 
 
 @dataclass(frozen=True)
@@ -882,7 +861,7 @@ def make_options(
         bounds=(0.0, *(ts for ts, _ in schedule), tf),
         q0=q0,
         v0=v0,
-        xi0=_initial_state(ctrl, q0, v0, feedback.xi0, feedback.z1_0, feedback.z2_0),
+        xi0=_initial_state(ctrl, q0, v0, feedback),
         t_final=tf,
         grid=_grid(solver.t_eval, solver.n_out, tf),
         period=period,

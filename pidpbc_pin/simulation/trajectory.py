@@ -696,7 +696,7 @@ class Trajectory:
         col_units: dict[str, str] = {}
         for key in signals:
             arr = np.asarray(getattr(self, key))
-            dims = _DIMS.get(key, ("actuated",))
+            dims = TABLE_DIMS.get(key, ("actuated",))
             for idx in np.ndindex(arr.shape[1:]):  # q[joint], tau[joint]; K[i,j], xi[i]; H_d
                 if dims in (("coordinate",), ("actuated",)):
                     col = f"{key}[{(names if dims == ('coordinate',) else act)[idx[0]]}]"
@@ -787,7 +787,7 @@ class Trajectory:
         for key in keys:
             arr = np.array(getattr(self, key), dtype=float)
             attrs = {"units": joined(units[key])} if key in units else {}
-            data[key] = xr.Variable(("t", *_DIMS.get(key, ("actuated",))), arr, attrs=attrs)
+            data[key] = xr.Variable(("t", *TABLE_DIMS.get(key, ("actuated",))), arr, attrs=attrs)
         coords: dict[str, Any] = {
             "t": xr.Variable(("t",), np.array(self.t, dtype=float), attrs={"units": "s"}),
             "coordinate": list(names),
@@ -802,7 +802,7 @@ class Trajectory:
 
 #: The dimensions of each signal of :attr:`Trajectory.TABLE_SIGNALS` after ``t`` (of the
 #: others: ``actuated``, the last m coordinates).
-_DIMS: dict[str, tuple[str, ...]] = {
+TABLE_DIMS: dict[str, tuple[str, ...]] = {
     **dict.fromkeys(("q", "q_star", "v", "qdd"), ("coordinate",)),
     **dict.fromkeys(("det_K", "H_d", "U", "dissipation"), ()),
     "K": ("actuated", "actuated_j"),
