@@ -283,10 +283,7 @@ class BatchResult(Result):
         self, key: int | np.integer | slice | Sequence[int] | np.ndarray
     ) -> RunSummary | BatchResult:
         if isinstance(key, (int, np.integer)):
-            i = int(key)
-            if not -len(self) <= i < len(self):
-                raise IndexError(f"run index {i} out of range for a batch of {len(self)} runs")
-            return self._row(i % len(self))
+            return self._row(int(self._indices([int(key)])[0]))
         idx = self._indices(key)
         return replace(
             self,
@@ -1060,16 +1057,13 @@ def _dask_client(backend: object) -> Client:
             "backend='dask' or a Dask client needs dask.distributed, which is not installed: "
             "pip install 'pidpbc_pin[dask]'"
         ) from exc
-    if isinstance(backend, Client):
-        client = backend
-    else:
-        try:
-            client = default_client()
-        except ValueError as exc:
-            raise ConfigurationError(
-                "backend='dask' uses the current dask.distributed Client, and none is running: "
-                "start one (client = dask.distributed.Client(...)) or pass backend=client"
-            ) from exc
+    try:
+        client = backend if isinstance(backend, Client) else default_client()
+    except ValueError as exc:
+        raise ConfigurationError(
+            "backend='dask' uses the current dask.distributed Client, and none is running: "
+            "start one (client = dask.distributed.Client(...)) or pass backend=client"
+        ) from exc
     if client.status in ("closing", "closed"):
         raise ConfigurationError(
             f"the Dask client is {client.status}: start a new one "
@@ -1086,8 +1080,7 @@ def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | Non
         dask = backend is not None and type(backend).__module__.startswith("distributed")
     if dask:
         client = _dask_client(backend)
-        workers = max(1, sum(client.nthreads().values()))
-        return "dask", client, workers
+        return "dask", client, max(1, sum(client.nthreads().values()))
     if backend not in (None, "joblib"):
         raise ConfigurationError(
             f"backend must be None or 'joblib' (local processes), 'dask' (the current "
@@ -1097,9 +1090,8 @@ def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | Non
         raise ConfigurationError(
             f"n_jobs must be a nonzero integer (-1: all cores, 1: serial), got {n_jobs!r}"
         )
-    cores = os.cpu_count() or 1
-    workers = int(n_jobs) if n_jobs > 0 else max(1, cores + 1 + int(n_jobs))
-    workers = min(workers, N)
+    all_but = max(1, (os.cpu_count() or 1) + 1 + int(n_jobs))  # n_jobs = -k: all but k - 1
+    workers = min(N, int(n_jobs) if n_jobs > 0 else all_but)
     return ("serial", None, 1) if workers == 1 else ("joblib", None, workers)
 
 

@@ -324,7 +324,7 @@ class Trajectory:
     def _meta(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self._META}
 
-    def _arrays(self) -> dict[str, np.ndarray | None]:
+    def _arrays(self) -> dict[str, Any]:  # np.ndarray or None each
         return {name: getattr(self, name) for name in self._ARRAYS}
 
     # ------------------------------------------------------------------ basics
@@ -503,7 +503,7 @@ class Trajectory:
         return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
     def _slice(self, sl: slice) -> Trajectory:
-        kw = {n: None if a is None else a[sl] for n, a in self._arrays().items()}
+        kw: dict[str, Any] = {n: None if a is None else a[sl] for n, a in self._arrays().items()}
         t = kw["t"]
         inside = tuple(ts for ts in self.setpoint_times if t[0] < ts <= t[-1])
         return Trajectory(**kw, **{**self._meta(), "setpoint_times": inside})
@@ -702,7 +702,7 @@ class Trajectory:
                     col = f"{key}[{(names if dims == ('coordinate',) else act)[idx[0]]}]"
                 else:
                     col = f"{key}[{','.join(map(str, idx))}]" if idx else key
-                cols[col] = arr[(slice(None), *idx)]
+                cols[col] = arr[(slice(None),) + idx]
                 if key in units:
                     col_units[col] = units[key][idx[0] if idx else 0]
         return cols, col_units
