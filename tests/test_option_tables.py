@@ -111,3 +111,17 @@ def test_sample_holds_the_set_point_in_force(run):
     np.testing.assert_array_equal(got[:2], np.repeat(before.q_star[:1], 2, axis=0))
     np.testing.assert_array_equal(got[2:], np.repeat(after.q_star[:1], 3, axis=0))
     assert not np.array_equal(before.q_star[0], after.q_star[0])
+
+
+@pytest.mark.parametrize("noise", [("a", 0.1), (np.ones(3), 0.1), "abc", [0.1, 0.2, 0.3]])
+def test_bad_measurement_noise_is_refused_by_name(paper, noise):
+    feedback = pp.Feedback(control_period=0.01, measurement_noise=noise)
+    with pytest.raises(ConfigurationError, match=r"measurement_noise must be a std >= 0, a \(4,\)"):
+        pp.simulate(paper, [0.1, -0.2], t_final=T_FINAL, feedback=feedback, seed=0)
+
+
+def test_a_coordinate_is_a_name_or_an_index_in_range(run):
+    assert run.settling_time(coordinates="cart") == run.settling_time(coordinates=-1)
+    for bad in ("x", 2, -3):
+        with pytest.raises(ConfigurationError, match=rf"unknown coordinate {bad!r}; .*\[-2, 2\)"):
+            run.settling_time(coordinates=bad)

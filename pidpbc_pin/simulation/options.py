@@ -176,14 +176,7 @@ def vector(x: object, size: int, what: str, names: Sequence[str] | None = None) 
         ) from exc
     except (TypeError, ValueError) as exc:
         raise ConfigurationError(f"{what} must be {size} numbers, got {shown(x)}") from exc
-    if arr.ndim != 1 or arr.shape[0] != size:
-        extra = f" (coordinates {tuple(names)})" if names else ""
-        raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({size},){extra}")
-    if not np.all(np.isfinite(arr)):
-        bad = [int(i) for i in np.flatnonzero(~np.isfinite(arr))]
-        which = ", ".join(names[i] for i in bad) if names else ", ".join(map(str, bad))
-        raise ConfigurationError(f"{what} has non-finite entries (NaN or inf) at {which}")
-    return arr.copy()
+    return validation.vector(what, arr, size, names=names).copy()  # shape, finite entries
 
 
 def _integer(name: str, value: object, low: int, high: float, accepted: str = "") -> int:
@@ -518,18 +511,20 @@ def _noise(value: object, n: int, period: float) -> np.ndarray | None:
             "adaptive integrator's trial points would see different noise at the same time; "
             "with a sampling period the noise is one sample per tick, held until the next"
         )
-    if isinstance(value, tuple) and len(value) == 2:
-        parts = [np.broadcast_to(np.asarray(p, dtype=float), (n,)) for p in value]
-        std = np.concatenate(parts)
-    else:
-        arr = np.asarray(value, dtype=float) if not isinstance(value, (str, bool)) else None
-        if arr is None or arr.size not in (1, 2 * n):
-            raise ConfigurationError(
-                f"measurement_noise must be a std >= 0, a ({2 * n},) array for (q, qdot) or a "
-                f"pair (std_q, std_qdot), got {value!r}"
-            )
-        std = np.broadcast_to(arr.reshape(-1), (2 * n,)) if arr.size == 1 else arr.reshape(-1)
-    std = vector(std, 2 * n, "measurement_noise")
+    bad = ConfigurationError(
+        f"measurement_noise must be a std >= 0, a ({2 * n},) array for (q, qdot) or a "
+        f"pair (std_q, std_qdot), got {value!r}"
+    )
+    try:
+        if isinstance(value, tuple) and len(value) == 2:  # (std_q, std_qdot)
+            std = np.concatenate([np.broadcast_to(np.asarray(p, float), (n,)) for p in value])
+        else:
+            std = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise bad from exc
+    if isinstance(value, (str, bool)) or std.size not in (1, 2 * n):
+        raise bad
+    std = vector(np.broadcast_to(std, (2 * n,)), 2 * n, "measurement_noise")
     if np.any(std < 0):
         raise ConfigurationError(f"measurement_noise must be >= 0, got {value!r}")
     return std

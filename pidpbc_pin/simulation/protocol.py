@@ -83,7 +83,6 @@ class Controller(Protocol):
 
     def initial_state(self, q0: FloatArray, v0: FloatArray) -> FloatArray:
         """xi(0), (state_size,), for a run starting at (q0, v0)."""
-        ...
 
     def control(
         self, q: FloatArray, v: FloatArray, xi: FloatArray
@@ -93,7 +92,6 @@ class Controller(Protocol):
         Raise a :class:`~pidpbc_pin.PidPbcError` (e.g. ``GainError``) where the law is not
         defined; the engine turns it into a stop of the run, never a traceback.
         """
-        ...
 
 
 @runtime_checkable
@@ -108,7 +106,6 @@ class SupportsStop(Protocol):
     def stop_status(self) -> str | None:
         """The status of a run stopped by the margin; ``None``: no stop watched (PID-PBC's
         filtered derivative, which inverts no K)."""
-        ...
 
     def stop_margin(self, q: FloatArray, v: FloatArray, xi: FloatArray) -> float: ...
 
@@ -123,12 +120,10 @@ class SupportsSetpoints(Protocol):
 
     def with_setpoint(self: _S, q_star: FloatArray) -> _S:
         """The same controller regulating to another equilibrium (validated)."""
-        ...
 
     def state_jump(self: _S, new: _S, xi: FloatArray) -> FloatArray:
         """The controller state right after switching from ``self`` to ``new`` (made by
         ``self.with_setpoint``)."""
-        ...
 
 
 @runtime_checkable
@@ -159,7 +154,6 @@ class SupportsSampledData(Protocol):
     ) -> tuple[FloatArray, FloatArray, Any]:
         """(tau_k, xi_k, memory_k) at a tick from the measurement (q, v), the state xi_{k-1}
         held since the previous tick and the previous ``memory`` (``None`` at the first)."""
-        ...
 
 
 @runtime_checkable
@@ -188,14 +182,12 @@ class SupportsDiagnostics(Protocol):
     ) -> Mapping[str, FloatArray | None]:
         """Signals at the samples (rows), None for one the controller does not have;
         ``period`` is the control period (0: continuous)."""
-        ...
 
     def dissipation_rate(
         self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray | None
     ) -> float:
         """The rate integrated by ``simulate(..., record_dissipation=True)`` (``xi_dot``
         ``None`` between the ticks of a sampled-data run)."""
-        ...
 
 
 class SignalBatchLike(Protocol):
@@ -268,17 +260,14 @@ class SupportsAuxiliary(Protocol):
 
     def auxiliary_states(self, sampled: bool) -> int:
         """How many (k >= 0) for a continuous (``sampled=False``) or a sampled-data run."""
-        ...
 
     def auxiliary_initial(self, q0: FloatArray, v0: FloatArray) -> FloatArray:
         """Their values (k,) at the initial state."""
-        ...
 
     def auxiliary_rate(
         self, q: FloatArray, v: FloatArray, xi: FloatArray, xi_dot: FloatArray | None
     ) -> FloatArray:
         """Their rates (k,) at the true state (``xi_dot`` None between sampled ticks)."""
-        ...
 
 
 def check_controller(ctrl: object, what: str = "ctrl") -> None:

@@ -357,22 +357,21 @@ class Trajectory:
         )
 
     def _index(self, coordinates: Iterable[str | int] | str | int | None) -> list[int]:
-        n = self.q.shape[1]
+        n, names = self.q.shape[1], list(self.coordinate_names)
         if coordinates is None:
             return list(range(n))
         if isinstance(coordinates, (str, int, np.integer)):
             coordinates = [coordinates]
         out = []
         for c in coordinates:
-            if isinstance(c, (int, np.integer)):
-                if not -n <= int(c) < n:
-                    raise ConfigurationError(f"coordinate index {c} out of range for n = {n}")
+            if isinstance(c, (int, np.integer)) and -n <= c < n:
                 out.append(int(c) % n)
-            elif c in self.coordinate_names:
-                out.append(self.coordinate_names.index(c))
+            elif isinstance(c, str) and c in names:
+                out.append(names.index(c))
             else:
                 raise ConfigurationError(
-                    f"unknown coordinate {c!r}; coordinates are {list(self.coordinate_names)}"
+                    f"unknown coordinate {c!r}; coordinates are {names} (or their indices in "
+                    f"[{-n}, {n}))"
                 )
         return out
 
@@ -428,7 +427,7 @@ class Trajectory:
         if window is not None:
             window = _positive("window", window)
         t, q, v, q_star = self.t, self.q, self.v, self.q_star
-        start = _last_segment_start(t)
+        start = _cuts(t)[-2]  # the last constant-set-point segment
         seg_t = t[start:]
         duration = float(seg_t[-1] - seg_t[0]) if seg_t.size else 0.0
         win = SETTLE_FRACTION * duration if window is None else min(window, duration)
@@ -499,7 +498,7 @@ class Trajectory:
 
         Each keeps absolute times; its first sample is the right limit at the change.
         """
-        cuts = [0] + [int(i) + 1 for i in np.flatnonzero(np.diff(self.t) == 0.0)] + [len(self)]
+        cuts = _cuts(self.t)
         return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
     def _slice(self, sl: slice) -> Trajectory:
@@ -642,12 +641,10 @@ class Trajectory:
     def _table_signals(self, signals: Iterable[str] | str | None) -> list[str]:
         """The signals asked for, checked: ``None`` the defaults a run has, ``"all"`` every
         one it has, else the names given (each must be recorded)."""
-        if signals is None:
-            return [s for s in self.TABLE_DEFAULT if getattr(self, s) is not None]
-        if isinstance(signals, str) and signals == "all":
-            return [s for s in self.TABLE_SIGNALS if getattr(self, s) is not None]
+        if signals is None or (isinstance(signals, str) and signals == "all"):
+            every = self.TABLE_DEFAULT if signals is None else self.TABLE_SIGNALS
+            return [s for s in every if getattr(self, s) is not None]
         names = [signals] if isinstance(signals, str) else list(signals)
-        out: list[str] = []
         for name in names:
             if not isinstance(name, str) or name not in self.TABLE_SIGNALS:
                 raise ConfigurationError(
@@ -658,9 +655,7 @@ class Trajectory:
                 raise ConfigurationError(
                     f"this trajectory has no {name!r} (its controller or run records none)"
                 )
-            if name not in out:
-                out.append(name)
-        return out
+        return list(dict.fromkeys(names))  # each once, in the order asked
 
     def _signal_units(self) -> dict[str, list[str]]:
         """Units of each column of the signals a robot gives a unit: per coordinate for q,
@@ -846,11 +841,10 @@ def check_settling(band: object, absolute: object, reference: object, what: str 
         raise ConfigurationError(f"{what}reference must be 'initial' or 'peak', got {reference!r}")
 
 
-def _last_segment_start(t: np.ndarray) -> int:
-    """Index of the first sample of the last constant-set-point segment (the right limit
-    of the last set-point change; 0 without one): :meth:`Trajectory.segments`' last cut."""
-    same = np.flatnonzero(np.diff(t) == 0.0)
-    return int(same[-1]) + 1 if same.size else 0
+def _cuts(t: np.ndarray) -> list[int]:
+    """The first sample of each constant-set-point segment (0, then the right limit of each
+    set-point change, where a time repeats), then ``len(t)``."""
+    return [0] + [int(i) + 1 for i in np.flatnonzero(np.diff(t) == 0.0)] + [len(t)]
 
 
 def _positive(name: str, value: object) -> float:
