@@ -44,7 +44,7 @@ import time
 import uuid
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass, replace
 from typing import (
     TYPE_CHECKING,
@@ -625,9 +625,7 @@ _KEPT_CONTROLLERS = 2
 def _received(shipped: _Shipped) -> Controller:
     """This thread's copy of the shipped controller: unpickled on the thread's first task of
     the batch, then reused (the serial run likewise reuses one controller for every run)."""
-    cache: dict[str, Controller] | None = getattr(_LOCAL, "controllers", None)
-    if cache is None:
-        cache = _LOCAL.controllers = {}
+    cache: dict[str, Controller] = vars(_LOCAL).setdefault("controllers", {})  # this thread's
     ctrl = cache.pop(shipped.token, None)
     if ctrl is None:
         ctrl = pickle.loads(shipped.payload)
@@ -806,12 +804,10 @@ def _plan(
             f"a batch needs at least one run; {empty} entries (give q0s as (N, {n}) with "
             "N >= 1, or one configuration for a single run)"
         )
-    given = {_PER_RUN[a] for a, val in per_run.items() if val is not None}
-    extras = _extras(lists, N, given)
     seeds = per_run.get("seeds")
-    if _is_one_seed(seeds):
-        for i, seed in enumerate(_spawn_seeds(cast(int, seeds), N)):
-            extras[i]["seed"] = seed
+    if _is_one_seed(seeds):  # N independent seeds spawned from it
+        lists["seeds"] = list(_spawn_seeds(cast(int, seeds), N))
+    extras = _extras(lists, N, {_PER_RUN[a] for a, val in per_run.items() if val is not None})
     for i, keywords in enumerate((common, *extras)):
         # Every seed as the integer it stands for, here and in input order: a Generator is
         # drawn from once per run that names it (whichever worker gets a copy of it), and a
@@ -936,16 +932,12 @@ def _validate_common(ctrl: Controller, plan: _Plan) -> None:
     """
     try:
         _validate_run(ctrl, plan, 0, {})
-    except PidPbcError as first:
-        if not any(plan.extras):
-            raise
-        for i, extra in enumerate(plan.extras):
-            try:
+    except PidPbcError:
+        for i, extra in enumerate(plan.extras if any(plan.extras) else ()):
+            with suppress(PidPbcError):
                 _validate_run(ctrl, plan, i, extra)
-            except PidPbcError:
-                continue
-            return
-        raise first
+                return  # a valid run: the batch goes ahead, the others fail in their rows
+        raise
 
 
 # ---------------------------------------------------------------------------- backends

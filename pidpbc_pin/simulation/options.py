@@ -534,7 +534,11 @@ def _torque_limits(value: object, plant: Robot) -> np.ndarray | None:
     if value is None:
         return None
     s, m = plant.s, plant.m
-    if isinstance(value, str) and value == "urdf":
+    if isinstance(value, str):
+        if value != "urdf":
+            raise ConfigurationError(
+                f"torque_limits must be None, 'urdf' or {m} limits > 0, got {value!r}"
+            )
         lim = np.asarray(plant.effort_limits, dtype=float)[s:]
         names = plant.coordinate_names[s:]
         bad = [j for j, x in zip(names, lim, strict=True) if not (np.isfinite(x) and x > 0)]
@@ -545,10 +549,10 @@ def _torque_limits(value: object, plant: Robot) -> np.ndarray | None:
             )
         return lim.copy()
     invalid = ConfigurationError(
-        f"torque_limits must be None, 'urdf' or {m} limits > 0 [N] or [N m] (inf: none), got "
+        f"torque_limits must be {m} limits > 0 [N] or [N m] (inf: none) or 'urdf', got "
         f"{shown(value)}"
     )
-    if isinstance(value, (str, bool, np.bool_)):
+    if isinstance(value, (bool, np.bool_)):
         raise invalid
     try:
         arr = np.asarray(value, dtype=float)
