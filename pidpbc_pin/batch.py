@@ -253,6 +253,8 @@ class BatchResult(Result):
     #: the array columns, in the order of :meth:`to_pandas` (after status and message)
     _COLUMNS = ("converged", "q0", "v0", "final_error", "error_norm", "settling_time",
                 "peak_torque", "t_end", "nfev", "wall_time", "cpu_time")  # fmt: skip
+    #: how the batch was run
+    _RUN = ("backend", "workers", "chunk_size", "elapsed")
     _FAILURES = 5  # failed runs whose messages the summary lists
     _ROWS = 10  # runs the summary's table shows
     _css = "pidpbc-batch"
@@ -486,12 +488,7 @@ class BatchResult(Result):
             "runs": len(self),
             "counts": self.counts(),
             "converged_runs": self.n_converged,
-            "backend": self.backend,
-            "workers": self.workers,
-            "chunk_size": self.chunk_size,
-            "elapsed": self.elapsed,
-            "status": self.status,
-            "message": self.message,
+            **{name: getattr(self, name) for name in (*self._RUN, "status", "message")},
             **{name: getattr(self, name) for name in self._COLUMNS},
         }
 

@@ -627,9 +627,7 @@ class Trajectory:
         with atomic_write(path, "w", argument="path", newline="") as f:
             w = csv.writer(f)
             w.writerow(cols)
-            data = np.column_stack(list(cols.values()))
-            for row in data:
-                w.writerow([repr(float(x)) for x in row])
+            w.writerows([repr(float(x)) for x in row] for row in np.column_stack([*cols.values()]))
 
     # ------------------------------------------------------------------ tables
     #: Signals of :meth:`to_pandas` and :meth:`to_xarray` when none are asked for.
