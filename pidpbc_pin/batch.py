@@ -44,8 +44,8 @@ import time
 import uuid
 import warnings
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass, replace
 from typing import (
     TYPE_CHECKING,
     Any,
@@ -70,12 +70,14 @@ from .simulation import STATUSES, Controller, Trajectory, simulate
 from .simulation.options import (
     DEPRECATED,
     GROUPS,
+    KEYWORDS,
     make_options,
     resolve,
     set_field,
     warn_deprecated,
 )
 from .simulation.options import given as field_given
+from .simulation.trajectory import check_settling
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -251,6 +253,8 @@ class BatchResult(Result):
     #: the array columns, in the order of :meth:`to_pandas` (after status and message)
     _COLUMNS = ("converged", "q0", "v0", "final_error", "error_norm", "settling_time",
                 "peak_torque", "t_end", "nfev", "wall_time", "cpu_time")  # fmt: skip
+    #: how the batch was run
+    _RUN = ("backend", "workers", "chunk_size", "elapsed")
     _FAILURES = 5  # failed runs whose messages the summary lists
     _ROWS = 10  # runs the summary's table shows
     _css = "pidpbc-batch"
@@ -281,10 +285,7 @@ class BatchResult(Result):
         self, key: int | np.integer | slice | Sequence[int] | np.ndarray
     ) -> RunSummary | BatchResult:
         if isinstance(key, (int, np.integer)):
-            i = int(key)
-            if not -len(self) <= i < len(self):
-                raise IndexError(f"run index {i} out of range for a batch of {len(self)} runs")
-            return self._row(i % len(self))
+            return self._row(int(self._indices([int(key)])[0]))
         idx = self._indices(key)
         return replace(
             self,
@@ -487,12 +488,7 @@ class BatchResult(Result):
             "runs": len(self),
             "counts": self.counts(),
             "converged_runs": self.n_converged,
-            "backend": self.backend,
-            "workers": self.workers,
-            "chunk_size": self.chunk_size,
-            "elapsed": self.elapsed,
-            "status": self.status,
-            "message": self.message,
+            **{name: getattr(self, name) for name in (*self._RUN, "status", "message")},
             **{name: getattr(self, name) for name in self._COLUMNS},
         }
 
@@ -626,9 +622,7 @@ _KEPT_CONTROLLERS = 2
 def _received(shipped: _Shipped) -> Controller:
     """This thread's copy of the shipped controller: unpickled on the thread's first task of
     the batch, then reused (the serial run likewise reuses one controller for every run)."""
-    cache: dict[str, Controller] | None = getattr(_LOCAL, "controllers", None)
-    if cache is None:
-        cache = _LOCAL.controllers = {}
+    cache: dict[str, Controller] = vars(_LOCAL).setdefault("controllers", {})  # this thread's
     ctrl = cache.pop(shipped.token, None)
     if ctrl is None:
         ctrl = pickle.loads(shipped.payload)
@@ -723,30 +717,22 @@ def _batch_size(sizes: Mapping[str, int]) -> int:
     return distinct[0] if distinct else 1
 
 
-def _check_keywords(keys: Iterable[str], what: str, accepted: set[str] | None) -> None:
+#: simulate()'s keywords after (ctrl, q0, v0), the deprecated ones included.
+_ACCEPTED = {*KEYWORDS, *DEPRECATED}
+
+
+def _check_keywords(keys: Iterable[str], what: str) -> None:
     for key in keys:
         if key in _RESERVED:
             raise ConfigurationError(
                 f"{what} cannot set {key!r}: simulate_many passes ctrl, q0 (from q0s) and v0 "
                 "(from v0s) itself"
             )
-        if accepted is not None and key not in accepted:
+        if key not in _ACCEPTED:
             raise ConfigurationError(
                 f"{what} has {key!r}, which simulate() does not accept; it accepts "
-                + ", ".join(sorted(accepted))
+                + ", ".join(sorted(_ACCEPTED))
             )
-
-
-def _simulate_keywords() -> set[str] | None:
-    """simulate()'s keyword names, its deprecated ones included (``**deprecated`` takes
-    exactly those of :data:`~pidpbc_pin.simulation.options.DEPRECATED`)."""
-    params = inspect.signature(simulate).parameters.values()
-    return {
-        p.name
-        for p in params
-        if p.kind not in (inspect.Parameter.POSITIONAL_ONLY, inspect.Parameter.VAR_KEYWORD)
-        and p.name not in _RESERVED
-    } | set(DEPRECATED)
 
 
 def _spawn_seeds(seed: int, N: int) -> list[int]:
@@ -760,18 +746,6 @@ def _is_one_seed(value: object) -> bool:
     return isinstance(value, (int, np.integer, np.random.Generator, np.random.SeedSequence))
 
 
-def _resolve_seeds(common: Keywords, extras: list[Keywords]) -> None:
-    """Every ``seed`` of the batch as the integer it stands for, here in the caller's
-    process and in input order (:func:`~pidpbc_pin.validation.seed`): a Generator is drawn
-    from once per run that names it, so the runs do not depend on which worker gets a copy
-    of it, and a bad seed is refused before any run starts."""
-    if common.get("seed") is not None:
-        common["seed"] = validation.seed(common["seed"])
-    for i, extra in enumerate(extras):
-        if extra.get("seed") is not None:
-            extra["seed"] = validation.seed(extra["seed"], f"the seed of run {i}")
-
-
 @dataclass
 class _Plan:
     """The validated batch: N runs, their initial states and per-run keywords."""
@@ -780,7 +754,7 @@ class _Plan:
     v0s: np.ndarray
     extras: list[Keywords]
     common: Keywords
-    settling: Settling = field(default_factory=lambda: Settling(band=0.02))
+    settling: Settling
 
     @property
     def N(self) -> int:
@@ -804,8 +778,7 @@ def _plan(
             f"{type(ctrl).__name__}"
         )
     n, names = robot.n, tuple(robot.coordinate_names)
-    accepted = _simulate_keywords()
-    _check_keywords(common, "the common keywords", accepted)
+    _check_keywords(common, "the common keywords")
     q = _vectors(q0s, "q0s", n, names)
     v = np.zeros((1, n)) if v0s is None else _vectors(v0s, "v0s", n, names)
     lists: dict[str, list[object]] = {}
@@ -813,11 +786,6 @@ def _plan(
         if value is None:
             continue
         key = _PER_RUN[arg]
-        if accepted is not None and key not in accepted:
-            raise ConfigurationError(
-                f"{arg}= needs simulate({key}=...), which this version of simulate() does "
-                "not accept"
-            )
         if key in common or (key in DEPRECATED and field_given(common, key)):
             raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
         if arg == "seeds" and _is_one_seed(value):
@@ -833,14 +801,23 @@ def _plan(
             f"a batch needs at least one run; {empty} entries (give q0s as (N, {n}) with "
             "N >= 1, or one configuration for a single run)"
         )
-    given = {_PER_RUN[a] for a, val in per_run.items() if val is not None}
-    extras = _extras(lists, N, given, accepted)
     seeds = per_run.get("seeds")
-    if _is_one_seed(seeds):
-        for i, seed in enumerate(_spawn_seeds(cast(int, seeds), N)):
-            extras[i]["seed"] = seed
-    _resolve_seeds(common, extras)
-    _own_plant_travels_with_the_controller(robot, common, extras)
+    if _is_one_seed(seeds):  # N independent seeds spawned from it
+        lists["seeds"] = list(_spawn_seeds(cast(int, seeds), N))
+    extras = _extras(lists, N, {_PER_RUN[a] for a, val in per_run.items() if val is not None})
+    for i, keywords in enumerate((common, *extras)):
+        # Every seed as the integer it stands for, here and in input order: a Generator is
+        # drawn from once per run that names it (whichever worker gets a copy of it), and a
+        # bad seed is refused before any run starts.
+        if keywords.get("seed") is not None:
+            what = f"the seed of run {i - 1}" if i else "seed"
+            keywords["seed"] = validation.seed(keywords["seed"], what)
+        # plant= the controller's own robot (simulate()'s default) would reach a worker as
+        # a copy, not as the robot of its copy of the controller; simulate() takes the plant
+        # for the model only when it *is* that robot, so the run would differ in the last
+        # bits from the one made in this process: drop it.
+        if keywords.get("plant") is robot:
+            del keywords["plant"]
     return _Plan(
         np.broadcast_to(q, (N, n)).copy(),
         np.broadcast_to(v, (N, n)).copy(),
@@ -850,24 +827,7 @@ def _plan(
     )
 
 
-def _own_plant_travels_with_the_controller(
-    robot: object, common: Keywords, extras: list[Keywords]
-) -> None:
-    """Drop ``plant=`` where it is the controller's own robot (simulate()'s default, the
-    nominal plant).
-
-    Sent to a worker on its own, that robot would arrive as a copy, not as the robot of the
-    worker's copy of the controller, and simulate() takes the plant for the model only when
-    it *is* the controller's robot (it then reads qdd off the recorded signals): the run
-    would differ in the last bits from the one made in this process."""
-    for keywords in (common, *extras):
-        if keywords.get("plant") is robot:
-            del keywords["plant"]
-
-
-def _extras(
-    lists: Mapping[str, list[object]], N: int, given: set[str], accepted: set[str] | None
-) -> list[Keywords]:
+def _extras(lists: Mapping[str, list[object]], N: int, given: set[str]) -> list[Keywords]:
     """Each run's own simulate() keywords, from the per-run lists (all of length N)."""
     extras: list[Keywords] = [{} for _ in range(N)]
     for arg, values in lists.items():
@@ -883,7 +843,7 @@ def _extras(
                 raise ConfigurationError(
                     f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
                 )
-            _check_keywords(val, f"options[{i}]", accepted)
+            _check_keywords(val, f"options[{i}]")
             clash = {k for k in given if k in val or (k in DEPRECATED and field_given(val, k))}
             if clash:
                 raise ConfigurationError(
@@ -912,20 +872,12 @@ def _settling(settling: Mapping[str, object] | None) -> Settling:
             f"settling has {sorted(unknown)}; Trajectory.settling_time accepts "
             + ", ".join(sorted(accepted))
         )
-    band = settling.get("band", 0.02)
-    if not (isinstance(band, (int, float, np.floating)) and math.isfinite(band) and band > 0):
-        raise ConfigurationError(f"settling band must be finite and > 0, got {band!r}")
-    absolute = settling.get("absolute")
-    if absolute is not None:
-        b = np.asarray(absolute, dtype=float)
-        if np.any(b <= 0) or not np.all(np.isfinite(b)):
-            raise ConfigurationError(
-                f"settling absolute band must be finite and > 0, got {absolute!r}"
-            )
-    if settling.get("reference", "initial") not in ("initial", "peak"):
-        raise ConfigurationError(
-            f"settling reference must be 'initial' or 'peak', got {settling['reference']!r}"
-        )
+    check_settling(
+        settling.get("band", 0.02),
+        settling.get("absolute"),
+        settling.get("reference", "initial"),
+        "settling ",
+    )
     return cast(Settling, dict(settling))  # keys checked against settling_time's, values above
 
 
@@ -977,24 +929,15 @@ def _validate_common(ctrl: Controller, plan: _Plan) -> None:
     """
     try:
         _validate_run(ctrl, plan, 0, {})
-    except PidPbcError as first:
-        if not any(plan.extras):
-            raise
-        for i, extra in enumerate(plan.extras):
-            try:
+    except PidPbcError:
+        for i, extra in enumerate(plan.extras if any(plan.extras) else ()):
+            with suppress(PidPbcError):
                 _validate_run(ctrl, plan, i, extra)
-            except PidPbcError:
-                continue
-            return
-        raise first
+                return  # a valid run: the batch goes ahead, the others fail in their rows
+        raise
 
 
 # ---------------------------------------------------------------------------- backends
-def _chunks(plan: _Plan, size: int) -> list[_Chunk]:
-    jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
-    return [jobs[k : k + size] for k in range(0, len(jobs), size)]
-
-
 def _progress_bar(show: bool | None, total: int, tasks: int) -> _progress.Bar | None:
     """A tqdm bar counting runs, or None. ``None``: shown when stderr is a terminal and the
     batch has more than one task."""
@@ -1012,20 +955,6 @@ def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _progress.Bar | No
         out.append(rows)
         if bar is not None:
             bar.update(len(rows.run))
-
-
-def _run_serial(
-    ctrl: Controller,
-    plan: _Plan,
-    chunks: list[_Chunk],
-    keep: bool,
-    out: list[_Rows],
-    bar: _progress.Bar | None,
-) -> None:
-    # one run a call, so that Ctrl-C keeps every run finished before it (a row costs its
-    # packing, about 10 us, beside a run's milliseconds)
-    runs = (_run_chunk(ctrl, plan.common, [job], keep, plan.settling) for c in chunks for job in c)
-    _collect(runs, out, bar)
 
 
 def _run_joblib(
@@ -1117,16 +1046,13 @@ def _dask_client(backend: object) -> Client:
             "backend='dask' or a Dask client needs dask.distributed, which is not installed: "
             "pip install 'pidpbc_pin[dask]'"
         ) from exc
-    if isinstance(backend, Client):
-        client = backend
-    else:
-        try:
-            client = default_client()
-        except ValueError as exc:
-            raise ConfigurationError(
-                "backend='dask' uses the current dask.distributed Client, and none is running: "
-                "start one (client = dask.distributed.Client(...)) or pass backend=client"
-            ) from exc
+    try:
+        client = backend if isinstance(backend, Client) else default_client()
+    except ValueError as exc:
+        raise ConfigurationError(
+            "backend='dask' uses the current dask.distributed Client, and none is running: "
+            "start one (client = dask.distributed.Client(...)) or pass backend=client"
+        ) from exc
     if client.status in ("closing", "closed"):
         raise ConfigurationError(
             f"the Dask client is {client.status}: start a new one "
@@ -1143,8 +1069,7 @@ def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | Non
         dask = backend is not None and type(backend).__module__.startswith("distributed")
     if dask:
         client = _dask_client(backend)
-        workers = max(1, sum(client.nthreads().values()))
-        return "dask", client, workers
+        return "dask", client, max(1, sum(client.nthreads().values()))
     if backend not in (None, "joblib"):
         raise ConfigurationError(
             f"backend must be None or 'joblib' (local processes), 'dask' (the current "
@@ -1154,9 +1079,8 @@ def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | Non
         raise ConfigurationError(
             f"n_jobs must be a nonzero integer (-1: all cores, 1: serial), got {n_jobs!r}"
         )
-    cores = os.cpu_count() or 1
-    workers = int(n_jobs) if n_jobs > 0 else max(1, cores + 1 + int(n_jobs))
-    workers = min(workers, N)
+    all_but = max(1, (os.cpu_count() or 1) + 1 + int(n_jobs))  # n_jobs = -k: all but k - 1
+    workers = min(N, int(n_jobs) if n_jobs > 0 else all_but)
     return ("serial", None, 1) if workers == 1 else ("joblib", None, workers)
 
 
@@ -1317,7 +1241,8 @@ def simulate_many(
     kind, client, workers = _backend(backend, n_jobs, plan.N)
     _validate_common(ctrl, plan)
     size = _chunk_size(chunk_size, plan.N, workers)
-    chunks = _chunks(plan, size)
+    jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
+    chunks = [jobs[k : k + size] for k in range(0, plan.N, size)]
     shipped = None if kind == "serial" else _ship(ctrl)  # pickled once, before any run
     keep = bool(keep_trajectories)
     rows: list[_Rows] = []  # the tasks' rows, as they come back
@@ -1331,14 +1256,13 @@ def simulate_many(
     t0 = time.perf_counter()
     try:
         with _sigterm_exits():
-            if client is not None:  # kind == "dask"
-                assert shipped is not None
-                _run_dask(shipped, plan, chunks, keep, rows, bar, client)
-            elif kind == "joblib":
-                assert shipped is not None
+            if shipped is None:  # one run a call, so that Ctrl-C keeps every run done before
+                done = (_run_chunk(ctrl, plan.common, [job], keep, plan.settling) for job in jobs)
+                _collect(done, rows, bar)
+            elif client is None:
                 _run_joblib(shipped, plan, chunks, keep, rows, bar, workers)
             else:
-                _run_serial(ctrl, plan, chunks, keep, rows, bar)
+                _run_dask(shipped, plan, chunks, keep, rows, bar, client)
     except KeyboardInterrupt as exc:
         why = "the batch was interrupted (KeyboardInterrupt) before this run came back"
         raise BatchInterrupted(table(why)) from exc

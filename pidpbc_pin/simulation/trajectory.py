@@ -324,6 +324,9 @@ class Trajectory:
     def _meta(self) -> dict[str, Any]:
         return {name: getattr(self, name) for name in self._META}
 
+    def _arrays(self) -> dict[str, Any]:  # np.ndarray or None each
+        return {name: getattr(self, name) for name in self._ARRAYS}
+
     # ------------------------------------------------------------------ basics
     @property
     def success(self) -> bool:
@@ -354,22 +357,21 @@ class Trajectory:
         )
 
     def _index(self, coordinates: Iterable[str | int] | str | int | None) -> list[int]:
-        n = self.q.shape[1]
+        n, names = self.q.shape[1], list(self.coordinate_names)
         if coordinates is None:
             return list(range(n))
         if isinstance(coordinates, (str, int, np.integer)):
             coordinates = [coordinates]
         out = []
         for c in coordinates:
-            if isinstance(c, (int, np.integer)):
-                if not -n <= int(c) < n:
-                    raise ConfigurationError(f"coordinate index {c} out of range for n = {n}")
+            if isinstance(c, (int, np.integer)) and -n <= c < n:
                 out.append(int(c) % n)
-            elif c in self.coordinate_names:
-                out.append(self.coordinate_names.index(c))
+            elif isinstance(c, str) and c in names:
+                out.append(names.index(c))
             else:
                 raise ConfigurationError(
-                    f"unknown coordinate {c!r}; coordinates are {list(self.coordinate_names)}"
+                    f"unknown coordinate {c!r}; coordinates are {names} (or their indices in "
+                    f"[{-n}, {n}))"
                 )
         return out
 
@@ -425,7 +427,7 @@ class Trajectory:
         if window is not None:
             window = _positive("window", window)
         t, q, v, q_star = self.t, self.q, self.v, self.q_star
-        start = _last_segment_start(t)
+        start = _cuts(t)[-2]  # the last constant-set-point segment
         seg_t = t[start:]
         duration = float(seg_t[-1] - seg_t[0]) if seg_t.size else 0.0
         win = SETTLE_FRACTION * duration if window is None else min(window, duration)
@@ -480,24 +482,15 @@ class Trajectory:
         """
         if len(self) < 2:
             return float("nan")
+        check_settling(band, absolute, reference)
         idx = self._index(coordinates)
         e = np.abs(self.q[:, idx] - self.q_star[-1, idx])
         if absolute is not None:
-            b = np.broadcast_to(np.asarray(absolute, dtype=float), (len(idx),)).copy()
-            if np.any(b <= 0) or not np.all(np.isfinite(b)):
-                raise ConfigurationError(f"absolute band must be finite and > 0, got {absolute!r}")
+            b = np.broadcast_to(np.asarray(absolute, dtype=float), (len(idx),))
+        elif reference == "initial":
+            b = band * np.where(e[0] > 0, e[0], e.max(axis=0))
         else:
-            if not (math.isfinite(band) and band > 0):
-                raise ConfigurationError(f"band must be finite and > 0, got {band!r}")
-            if reference == "initial":
-                ref = np.where(e[0] > 0, e[0], e.max(axis=0))
-            elif reference == "peak":
-                ref = e.max(axis=0)
-            else:
-                raise ConfigurationError(
-                    f"reference must be 'initial' or 'peak', got {reference!r}"
-                )
-            b = band * ref
+            b = band * e.max(axis=0)
         return _settle_time(self.t, e, b)
 
     def segments(self) -> list[Trajectory]:
@@ -505,19 +498,14 @@ class Trajectory:
 
         Each keeps absolute times; its first sample is the right limit at the change.
         """
-        cuts = [0] + [int(i) + 1 for i in np.flatnonzero(np.diff(self.t) == 0.0)] + [len(self)]
+        cuts = _cuts(self.t)
         return [self._slice(slice(a, b)) for a, b in zip(cuts[:-1], cuts[1:], strict=True) if b > a]
 
     def _slice(self, sl: slice) -> Trajectory:
-        kw: dict[str, Any] = {}
-        for name in self._ARRAYS:
-            arr = getattr(self, name)
-            kw[name] = None if arr is None else arr[sl]
+        kw: dict[str, Any] = {n: None if a is None else a[sl] for n, a in self._arrays().items()}
         t = kw["t"]
         inside = tuple(ts for ts in self.setpoint_times if t[0] < ts <= t[-1])
-        meta = self._meta()
-        meta["setpoint_times"] = inside
-        return Trajectory(**kw, **meta)
+        return Trajectory(**kw, **{**self._meta(), "setpoint_times": inside})
 
     def sample(self, t: float | Sequence[float] | np.ndarray) -> Trajectory:
         """The trajectory interpolated at times ``t`` [s] (scalar or array within the run).
@@ -539,10 +527,10 @@ class Trajectory:
         segs = self.segments()
         starts = np.array([s.t[0] for s in segs])
         which = np.clip(np.searchsorted(starts, tq, side="right") - 1, 0, len(segs) - 1)
-        out: dict[str, np.ndarray | None] = {}
-        for name in self._ARRAYS:
-            arr = getattr(self, name)
-            out[name] = None if arr is None else np.empty((tq.size,) + arr.shape[1:])
+        out = {
+            n: None if a is None else np.empty(tq.shape + a.shape[1:])
+            for n, a in self._arrays().items()
+        }
         out["t"] = tq.copy()
         for k, seg in enumerate(segs):
             mask = which == k
@@ -554,10 +542,8 @@ class Trajectory:
                 arr, dst = getattr(seg, name), out[name]
                 if arr is None or dst is None:
                     continue
-                if len(ts) == 1:
+                if len(ts) == 1 or name == "q_star":  # constant within a segment
                     dst[mask] = arr[0]
-                elif name == "q_star":
-                    dst[mask] = arr[np.clip(np.searchsorted(ts, x, side="right") - 1, 0, None)]
                 elif name in ("q", "v"):
                     deriv = seg.v if name == "q" else seg.qdd
                     dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(x)
@@ -581,9 +567,7 @@ class Trajectory:
         path = check_output_path(path, "path")
         if not path.endswith(".npz") and not _is_stream(path):
             path += ".npz"
-        arrays: dict[str, Any] = {
-            n: getattr(self, n) for n in self._ARRAYS if getattr(self, n) is not None
-        }
+        arrays = {n: a for n, a in self._arrays().items() if a is not None}
         meta: dict[str, Any] = {name: np.array(getattr(self, name)) for name in _NPZ_TEXT}
         meta.update(
             coordinate_names=np.array(self.coordinate_names, dtype=str),
@@ -643,9 +627,7 @@ class Trajectory:
         with atomic_write(path, "w", argument="path", newline="") as f:
             w = csv.writer(f)
             w.writerow(cols)
-            data = np.column_stack(list(cols.values()))
-            for row in data:
-                w.writerow([repr(float(x)) for x in row])
+            w.writerows([repr(float(x)) for x in row] for row in np.column_stack([*cols.values()]))
 
     # ------------------------------------------------------------------ tables
     #: Signals of :meth:`to_pandas` and :meth:`to_xarray` when none are asked for.
@@ -657,12 +639,10 @@ class Trajectory:
     def _table_signals(self, signals: Iterable[str] | str | None) -> list[str]:
         """The signals asked for, checked: ``None`` the defaults a run has, ``"all"`` every
         one it has, else the names given (each must be recorded)."""
-        if signals is None:
-            return [s for s in self.TABLE_DEFAULT if getattr(self, s) is not None]
-        if isinstance(signals, str) and signals == "all":
-            return [s for s in self.TABLE_SIGNALS if getattr(self, s) is not None]
+        if signals is None or (isinstance(signals, str) and signals == "all"):
+            every = self.TABLE_DEFAULT if signals is None else self.TABLE_SIGNALS
+            return [s for s in every if getattr(self, s) is not None]
         names = [signals] if isinstance(signals, str) else list(signals)
-        out: list[str] = []
         for name in names:
             if not isinstance(name, str) or name not in self.TABLE_SIGNALS:
                 raise ConfigurationError(
@@ -673,9 +653,7 @@ class Trajectory:
                 raise ConfigurationError(
                     f"this trajectory has no {name!r} (its controller or run records none)"
                 )
-            if name not in out:
-                out.append(name)
-        return out
+        return list(dict.fromkeys(names))  # each once, in the order asked
 
     def _signal_units(self) -> dict[str, list[str]]:
         """Units of each column of the signals a robot gives a unit: per coordinate for q,
@@ -711,23 +689,15 @@ class Trajectory:
         col_units: dict[str, str] = {}
         for key in signals:
             arr = np.asarray(getattr(self, key))
-            if key == "K":
-                for i in range(arr.shape[1]):
-                    for j in range(arr.shape[2]):
-                        cols[f"K[{i},{j}]"] = arr[:, i, j]
-            elif key == "xi":
-                for i in range(arr.shape[1]):
-                    cols[f"xi[{i}]"] = arr[:, i]
-            elif arr.ndim == 2:
-                labels = names if key in ("q", "q_star", "v", "qdd") else act
-                for i, lab in enumerate(labels):
-                    cols[f"{key}[{lab}]"] = arr[:, i]
-                    if key in units:
-                        col_units[f"{key}[{lab}]"] = units[key][i]
-            else:
-                cols[key] = arr
+            dims = TABLE_DIMS.get(key, ("actuated",))
+            for idx in np.ndindex(arr.shape[1:]):  # q[joint], tau[joint]; K[i,j], xi[i]; H_d
+                if dims in (("coordinate",), ("actuated",)):
+                    col = f"{key}[{(names if dims == ('coordinate',) else act)[idx[0]]}]"
+                else:
+                    col = f"{key}[{','.join(map(str, idx))}]" if idx else key
+                cols[col] = arr[(slice(None),) + idx]
                 if key in units:
-                    col_units[key] = units[key][0]
+                    col_units[col] = units[key][idx[0] if idx else 0]
         return cols, col_units
 
     def to_pandas(self, signals: Iterable[str] | str | None = None) -> pd.DataFrame:
@@ -810,17 +780,7 @@ class Trajectory:
         for key in keys:
             arr = np.array(getattr(self, key), dtype=float)
             attrs = {"units": joined(units[key])} if key in units else {}
-            if key in ("q", "q_star", "v", "qdd"):
-                dims: tuple[str, ...] = ("t", "coordinate")
-            elif key == "K":
-                dims = ("t", "actuated", "actuated_j")
-            elif key == "xi":
-                dims = ("t", "xi_index")
-            elif arr.ndim == 2:
-                dims = ("t", "actuated")
-            else:
-                dims = ("t",)
-            data[key] = xr.Variable(dims, arr, attrs=attrs)
+            data[key] = xr.Variable(("t", *TABLE_DIMS.get(key, ("actuated",))), arr, attrs=attrs)
         coords: dict[str, Any] = {
             "t": xr.Variable(("t",), np.array(self.t, dtype=float), attrs={"units": "s"}),
             "coordinate": list(names),
@@ -831,6 +791,16 @@ class Trajectory:
         return xr.Dataset(
             data, coords=coords, attrs={"robot_name": self.robot_name, "status": self.status}
         )
+
+
+#: The dimensions of each signal of :attr:`Trajectory.TABLE_SIGNALS` after ``t`` (of the
+#: others: ``actuated``, the last m coordinates).
+TABLE_DIMS: dict[str, tuple[str, ...]] = {
+    **dict.fromkeys(("q", "q_star", "v", "qdd"), ("coordinate",)),
+    **dict.fromkeys(("det_K", "H_d", "U", "dissipation"), ()),
+    "K": ("actuated", "actuated_j"),
+    "xi": ("xi_index",),
+}
 
 
 def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
@@ -851,11 +821,28 @@ def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
     return float(t_s - t[0])
 
 
-def _last_segment_start(t: np.ndarray) -> int:
-    """Index of the first sample of the last constant-set-point segment (the right limit
-    of the last set-point change; 0 without one): :meth:`Trajectory.segments`' last cut."""
-    same = np.flatnonzero(np.diff(t) == 0.0)
-    return int(same[-1]) + 1 if same.size else 0
+def check_settling(band: object, absolute: object, reference: object, what: str = "") -> None:
+    """The bands of :meth:`Trajectory.settling_time` (``what``: a prefix of the messages):
+    ``absolute`` finite and > 0, else ``band`` finite and > 0 and ``reference`` one of
+    ``"initial"``, ``"peak"``."""
+    if absolute is not None:
+        b = np.asarray(absolute, dtype=float)
+        if np.any(b <= 0) or not np.all(np.isfinite(b)):
+            raise ConfigurationError(
+                f"{what}absolute band must be finite and > 0, got {absolute!r}"
+            )
+        return
+    real = isinstance(band, (int, float, np.integer, np.floating)) and not isinstance(band, bool)
+    if not (real and math.isfinite(cast(float, band)) and cast(float, band) > 0):
+        raise ConfigurationError(f"{what}band must be finite and > 0, got {band!r}")
+    if reference not in ("initial", "peak"):
+        raise ConfigurationError(f"{what}reference must be 'initial' or 'peak', got {reference!r}")
+
+
+def _cuts(t: np.ndarray) -> list[int]:
+    """The first sample of each constant-set-point segment (0, then the right limit of each
+    set-point change, where a time repeats), then ``len(t)``."""
+    return [0] + [int(i) + 1 for i in np.flatnonzero(np.diff(t) == 0.0)] + [len(t)]
 
 
 def _positive(name: str, value: object) -> float:
