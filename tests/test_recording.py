@@ -293,12 +293,11 @@ def test_a_run_out_of_steps_keeps_the_samples_of_its_held_steps(incline):
 
 
 def test_records_grow_and_keep_their_rows_in_order():
-    """append / reserve + commit beyond the first capacity: every row kept, in order."""
-    r = Records()
-    r.start(dim=3, k=2, m=1, sampled=False, capacity=4)
+    """append / reserve + commit: every row kept, in order."""
+    r = Records(dim=3, k=2, m=1, sampled=False)
     rng = np.random.default_rng(0)
     states, times = [], []
-    for j in range(6):  # beyond the capacity of 4
+    for j in range(6):
         x = rng.normal(size=5)  # longer than dim: the first 3 entries are kept
         r.append(0.1 * j, x, seg=0)
         states.append(x[:3])
@@ -322,9 +321,8 @@ def test_records_grow_and_keep_their_rows_in_order():
 
 
 def test_records_of_sampled_data_keep_the_held_state_and_torque():
-    r = Records()
+    r = Records(dim=4, k=2, m=1, sampled=True)
     assert r.t == [] and r.size == 0
-    r.start(dim=4, k=2, m=1, sampled=True, capacity=1)
     for j in range(5):
         r.append(float(j), np.full(4, j), seg=j // 3, xi=np.array([j, -j]), tau=np.array([2 * j]))
     t, X, seg, xi, tau = r.arrays()

@@ -18,6 +18,7 @@ static form, so that the recorded H_d needs no quadrature per sample) and
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -165,16 +166,11 @@ class Records:
     Row j holds the time ``t[j]`` [s], the state ``x[j]`` in the layout of
     :class:`ClosedLoop` (dim entries: q, v, xi of the continuous loop, aux, w), the segment
     ``seg[j]`` and, with sampled data, the held controller state ``xi[j]`` (k) and torque
-    ``tau[j]`` (m). The layout is the loop's at the first sample (:meth:`start`; an engine
-    may change it after building the loop); :meth:`reserve` gives the integrator rows to
-    write samples into directly, :meth:`commit` keeps those it wrote.
+    ``tau[j]`` (m). :meth:`reserve` gives the integrator rows to write samples into
+    directly, :meth:`commit` keeps those it wrote.
     """
 
-    def __init__(self) -> None:
-        self.start(0, 0, 0, False)
-
-    def start(self, dim: int, k: int, m: int, sampled: bool, capacity: int = 0) -> None:
-        """No rows yet, of a ``dim``-state (xi and tau when sampled); ``capacity`` is a hint."""
+    def __init__(self, dim: int, k: int, m: int, sampled: bool) -> None:
         self.size, self.dim, self.k, self.m, self.sampled = 0, dim, k, m, sampled
         self._blocks: list[tuple[np.ndarray, np.ndarray, int]] = []  # (t, x rows, segment)
         self._held: list[np.ndarray] = []  # (xi, tau) of each row, sampled data
@@ -213,46 +209,55 @@ class Records:
         """(t (N,), x (N, dim), seg (N,), held xi (N, k), held tau (N, m)) (xi and tau with 0
         columns for the continuous loop)."""
         blocks = self._blocks
-        t = np.concatenate([b[0] for b in blocks]) if blocks else np.empty(0)
-        X = np.concatenate([b[1] for b in blocks]) if blocks else np.empty((0, self.dim))
+        t = np.concatenate([np.empty(0), *(b[0] for b in blocks)])
+        X = np.concatenate([np.empty((0, self.dim)), *(b[1] for b in blocks)])
         seg = np.repeat([b[2] for b in blocks], [b[0].size for b in blocks]).astype(np.intp)
-        held = np.array(self._held).reshape(len(self._held), self.k + self.m)
-        if not self.sampled:
-            held = np.empty((len(t), 0))
+        held = np.array(self._held).reshape(len(t), self.k + self.m if self.sampled else 0)
         return t, X, seg, held[:, : self.k], held[:, self.k :]
 
 
 class ClosedLoop:
-    """Plant, controller and the bookkeeping of one run (see the module docstring)."""
+    """Plant, controller and the bookkeeping of one run (see the module docstring).
 
-    def __init__(self, opts: Options) -> None:
+    ``auxiliary=False`` integrates none of the controller's auxiliary quadratures (for an
+    engine that cannot, MuJoCo's: the diagnostics then compute them per sample)."""
+
+    def __init__(self, opts: Options, auxiliary: bool = True) -> None:
         self.opts = opts
         ctrl = opts.ctrl
-        self.n, self.m = ctrl.robot.n, ctrl.robot.m
-        n = self.n
+        self.n, self.m = n, m = ctrl.robot.n, ctrl.robot.m
         self.k = int(ctrl.state_size)
         self.sampled = opts.period > 0
         self.i_xi = 2 * n
         self.i_aux = 2 * n + (0 if self.sampled else self.k)
         # auxiliary quadratures the diagnostics need (PID-PBC: V_N(q_u) along the motion)
         states = getattr(ctrl, "auxiliary_states", None)
-        self.n_aux = int(states(self.sampled)) if callable(states) else 0
+        self.n_aux = int(states(self.sampled)) if callable(states) and auxiliary else 0
         self.i_w = self.i_aux + self.n_aux
         self.dim = self.i_w + (1 if opts.record_dissipation else 0)
         self.plant = Plant(opts.plant, opts.damping, opts.disturbance, opts.torque_limits)
         self.monitor = Monitor()
-        self.records = Records()
+        self.records = Records(self.dim, self.k, m, self.sampled)
         self.ctrl = opts.controllers[0]
         self.seg = 0
         self.held_xi = opts.xi0.copy()
-        self.held_tau = np.zeros(self.m)
+        self.held_tau = np.zeros(m)
         # the sampled-data controller's memory between ticks (its own, opaque to the engine)
         self.memory: Any = None
-        self._law_of: Controller | None = None  # the controller whose call is cached in _law
-        self._law: _Law | None = None
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
         self.fused = self._fused_applies()
-        self._init_stop(ctrl)
+        # the stop condition: the controller's stop margin, relative to its initial value
+        margin = getattr(ctrl, "stop_margin", None)
+        self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
+        self.watch = opts.det_threshold > 0 and self.stop_status is not None
+        self.monitor.stop_status = self.stop_status or "singular_gain"
+        self.margin0, self.sign0, self.scale0 = math.nan, 1.0, 1.0
+        if self.stop_status is not None:
+            m0 = self.margin0 = float(
+                cast("SupportsStop", ctrl).stop_margin(opts.q0, opts.v0, opts.xi0)
+            )
+            self.sign0 = math.copysign(1.0, m0)
+            self.scale0 = abs(m0) if (math.isfinite(m0) and m0 != 0.0) else 1.0
 
     def _fused_applies(self) -> bool:
         """Whether the vector field comes from the controllers' fused ``model_field``: a
@@ -270,25 +275,16 @@ class ClosedLoop:
         return True
 
     # ------------------------------------------------------------------ stop condition
-    def _init_stop(self, ctrl: Controller) -> None:
-        opts = self.opts
-        margin = getattr(ctrl, "stop_margin", None)
-        self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
-        self.watch = opts.det_threshold > 0 and self.stop_status is not None
-        self.monitor.stop_status = self.stop_status or "singular_gain"
-        self.margin0 = float("nan")
-        self.sign0, self.scale0 = 1.0, 1.0
-        if callable(margin) and self.stop_status is not None:
-            m0 = float(margin(opts.q0, opts.v0, opts.xi0))
-            self.margin0 = m0
-            self.sign0 = math.copysign(1.0, m0)
-            self.scale0 = abs(m0) if (math.isfinite(m0) and m0 != 0.0) else 1.0
+    def margin(self, q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> float:
+        """The controller's stop margin relative to its initial value, minus
+        ``det_threshold``: positive while the law is defined."""
+        value = cast("SupportsStop", self.ctrl).stop_margin(q, v, xi)
+        return self.sign0 * float(value) / self.scale0 - self.opts.det_threshold
 
     def stop_event(self, t: float, x: np.ndarray) -> float:
-        """Relative stop margin minus ``det_threshold``: positive while the law is defined."""
+        """:meth:`margin` at the state x."""
         n = self.n
-        margin = cast("SupportsStop", self.ctrl).stop_margin(x[:n], x[n : 2 * n], self.xi_of(x))
-        return self.sign0 * float(margin) / self.scale0 - self.opts.det_threshold
+        return self.margin(x[:n], x[n : 2 * n], self.xi_of(x))
 
     def norm_event(self, t: float, x: np.ndarray) -> float:
         return self.opts.max_state_norm - float(np.abs(x[: 2 * self.n]).max())
@@ -323,26 +319,7 @@ class ClosedLoop:
             x[self.i_xi : self.i_aux] = xi
         self.ctrl, self.seg = new, seg
 
-    # ------------------------------------------------------------------ controller
-    def control(
-        self, c: Controller, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray, xi: np.ndarray
-    ) -> tuple[FloatArray | None, FloatArray | None]:
-        """(tau, xi_dot); tau ``None``, flagged in the monitor, where the law is undefined."""
-        try:
-            if c is not self._law_of:
-                self._law_of = c
-                self._law = getattr(c, "control_unchecked", None) or c.control
-            tau, xidot = cast("_Law", self._law)(q, v, xi)
-        except (PidPbcError, np.linalg.LinAlgError) as exc:
-            self.monitor.flag(t, x, *law_failure(exc))
-            return None, None
-        if type(tau) is not np.ndarray:
-            tau = np.asarray(tau, dtype=float)
-        if not finite(tau):
-            self.monitor.flag(t, x, f"the controller's torque ({fmt(tau)})")
-            return None, None
-        return tau, xidot
-
+    # ------------------------------------------------------------------ vector field
     def continuous_rhs(self) -> _Rhs:
         """dx/dt of the continuous closed loop as a closure: :meth:`rhs` with the lookups
         done once and no checks on the way (the hot loop of a run).
@@ -351,32 +328,20 @@ class ClosedLoop:
         by :meth:`rhs`, which names the cause in the monitor: the values, the statuses and
         the messages are those of :meth:`rhs`.
         """
-        n, n2, i_aux = self.n, 2 * self.n, self.i_aux
         if self.fused:
             return self._fused_rhs()
         if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
             return self.rhs
-        monitor, loop, general = self.monitor, self, self.rhs
-        accel = self.plant.acceleration
-        has_state = self.k > 0
-        # (controller, its control call, calls made): a cell of mixed slots
-        law: list[Any] = [None, None, 0]
+        n, n2, i_aux, has_state = self.n, 2 * self.n, self.i_aux, self.k > 0
+        monitor, loop, general, accel = self.monitor, self, self.rhs, self.plant.acceleration
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            q, v = x[:n], x[n:n2]
-            c = loop.ctrl
-            if c is not law[0] or law[2] < 2:  # the call a PIDPBC caches after its first use
-                if c is not law[0]:
-                    law[0], law[2] = c, 0
-                law[1] = getattr(c, "control_unchecked", None) or c.control
-                law[2] += 1
+            q, v, c = x[:n], x[n:n2], loop.ctrl
             try:
-                tau, xidot = law[1](q, v, x[n2:i_aux])
+                tau, xidot = _law(c)(q, v, x[n2:i_aux])
             except (PidPbcError, np.linalg.LinAlgError):
                 return general(t, x)
-            if type(tau) is not np.ndarray:
-                tau = np.asarray(tau, dtype=float)
-            acc = accel(t, q, v, tau)
+            acc = accel(t, q, v, np.asarray(tau, dtype=float))
             out = np.concatenate((v, acc, xidot)) if has_state else np.concatenate((v, acc))
             if not math.isfinite(out.dot(out)):
                 return general(t, x)  # counted there
@@ -390,44 +355,38 @@ class ClosedLoop:
         evaluation, its result returned as it comes where it is valid.
 
         The closure also has ``rhs.many(ts, X)``: the same at the rows of X (B, dim), for
-        the times ts (B,), by the field's ``many`` (its values bit for bit, each row where
-        it is not valid redone by :meth:`rhs`, as one call would): the solver's dense
-        output evaluates its extra stages of many steps with it.
+        the times ts (B,), by the field's ``many`` where it has one (its values bit for
+        bit), each row where that is not valid redone by ``rhs``, as one call would: the
+        solver's dense output evaluates its extra stages of many steps with it.
         """
         monitor, loop, general = self.monitor, self, self.rhs
-        # (controller, its field): a cell of mixed slots
-        cur: list[Any] = [None, None]
+        cur: list[Any] = [None, None]  # (controller, its field): a cell of mixed slots
+
+        def field() -> Any:
+            if loop.ctrl is not cur[0]:
+                cur[0], cur[1] = loop.ctrl, cast("SupportsModelField", loop.ctrl).model_field()
+            return cur[1]
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            c = loop.ctrl
-            if c is not cur[0]:
-                cur[0], cur[1] = c, cast("SupportsModelField", c).model_field()
             try:
-                out, ok = cur[1](x)
+                out, ok = field()(x)
             except (PidPbcError, np.linalg.LinAlgError):
-                return general(t, x)
+                ok = False
             if ok:
                 monitor.nfev += 1
-                return out
+                return cast("np.ndarray", out)
             return general(t, x)  # names the cause, counted there
 
         def many(ts: np.ndarray, X: np.ndarray) -> np.ndarray:
-            c = loop.ctrl
-            if c is not cur[0]:
-                cur[0], cur[1] = c, cast("SupportsModelField", c).model_field()
-            batch = getattr(cur[1], "many", None)
-            if batch is None:
-                return np.array([rhs(float(t), x) for t, x in zip(ts, X, strict=True)])
-            try:
-                out, ok = batch(X)
-            except (PidPbcError, np.linalg.LinAlgError):
-                return np.array([rhs(float(t), x) for t, x in zip(ts, X, strict=True)])
-            good = int(np.count_nonzero(ok))
-            monitor.nfev += good
-            if good < len(ok):
-                for j in np.flatnonzero(~ok):
-                    out[j] = general(float(ts[j]), X[j])  # names the cause, counted there
-            return cast("np.ndarray", out)
+            batch = getattr(field(), "many", None)
+            out, ok = np.empty_like(X), np.zeros(len(X), dtype=bool)
+            if batch is not None:
+                with contextlib.suppress(PidPbcError, np.linalg.LinAlgError):
+                    out, ok = batch(X)
+            monitor.nfev += int(np.count_nonzero(ok))
+            for j in np.flatnonzero(~ok):
+                out[j] = rhs(float(ts[j]), X[j])
+            return out
 
         rhs.many = many  # type: ignore[attr-defined]
         return rhs
@@ -435,24 +394,25 @@ class ClosedLoop:
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
         self.monitor.nfev += 1
-        n = self.n
+        n, c, mon = self.n, self.ctrl, self.monitor
         q, v = x[:n], x[n : 2 * n]
-        out = np.empty(self.dim)
+        out = np.full(self.dim, np.nan)
         if not finite(x):
-            self.monitor.flag_trial_state(t, x, self.dim)
-            out.fill(np.nan)
+            mon.flag_trial_state(t, x, self.dim)
             return out
-        c = self.ctrl
         xidot = None
-        tau: np.ndarray | None
         if self.sampled:
-            tau = self.held_tau
-            xi = self.held_xi
+            tau, xi = self.held_tau, self.held_xi
         else:
             xi = x[self.i_xi : self.i_aux]
-            tau, xidot = self.control(c, t, x, q, v, xi)
-            if tau is None:
-                out.fill(np.nan)
+            try:
+                tau, xidot = _law(c)(q, v, xi)
+            except (PidPbcError, np.linalg.LinAlgError) as exc:
+                mon.flag(t, x, *law_failure(exc))
+                return out
+            tau = np.asarray(tau, dtype=float)
+            if not finite(tau):
+                mon.flag(t, x, f"the controller's torque ({fmt(tau)})")
                 return out
             if self.k:
                 out[self.i_xi : self.i_aux] = xidot
@@ -465,32 +425,13 @@ class ClosedLoop:
         if self.opts.record_dissipation:
             out[self.i_w] = cast("SupportsDiagnostics", c).dissipation_rate(q, v, xi, xidot)
         if not finite(out):
-            self.monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
+            mon.flag(t, x, "the closed-loop vector field (forward dynamics)")
         return out
 
     # ------------------------------------------------------------------ records
     def record(self, t: float, x: np.ndarray) -> None:
         """Keep the sample (t, x): the state, the segment and (sampled data) the held xi, tau."""
-        r = self.records
-        if r.size == 0:
-            self._start_records()
-        r.append(t, x, self.seg, self.held_xi, self.held_tau)
-
-    def _start_records(self, rows: int = 0) -> None:
-        o = self.opts
-        capacity = o.grid.size + 2 * len(o.controllers) + 2 + rows
-        self.records.start(self.dim, self.k, self.m, self.sampled, capacity)
-
-    def record_rows(self, rows: int) -> np.ndarray:
-        """The next ``rows`` rows of the records, (rows, dim), for the continuous loop's
-        integrator to write its samples into; :meth:`commit_rows` keeps those written."""
-        if self.records.size == 0:
-            self._start_records(rows)
-        return self.records.reserve(rows)
-
-    def commit_rows(self, ts: np.ndarray) -> None:
-        """Keep the first ``len(ts)`` rows of :meth:`record_rows`, the states at ``ts``."""
-        self.records.commit(ts, self.seg)
+        self.records.append(t, x, self.seg, self.held_xi, self.held_tau)
 
     def recorded(self) -> Recorded:
         """The records as arrays: t (N,), q, v (N, n), xi (N, k), seg (N,), aux (N, n_aux)
@@ -508,6 +449,11 @@ class ClosedLoop:
             "w": X[:, self.i_w].copy() if self.opts.record_dissipation else None,
             "tau": tau.copy() if self.sampled else None,
         }
+
+
+def _law(c: Controller) -> _Law:
+    """The controller's ``control_unchecked`` where it has one, else its ``control``."""
+    return getattr(c, "control_unchecked", None) or c.control
 
 
 def check_initial_law(o: Options) -> None:
@@ -536,14 +482,18 @@ def progress_reporter(o: Options) -> Callable[[float], None] | None:
 
 
 def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
+    """(status, message) of a run. A stop of the controller's margin names the margin; a
+    ``"nan"`` stop what became NaN; any other status than the engine's own (``"diverged"``,
+    ``"integration_failed"``) is the controller's (a controller error's ``run_status``,
+    ``"singular_gain"`` of a :class:`~pidpbc_pin.errors.GainError`, its ``stop_status``):
+    that error's message as it is. Each is followed by where the run stopped."""
     o = loop.opts
     if stop is None:
         return "success", f"reached t_final = {o.t_final:g} s"
-    n = loop.n
+    n, status, detail = loop.n, stop.status, stop.detail
     names = list(o.ctrl.robot.coordinate_names)
     where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n : 2 * n])}"
-    status = stop.status
-    if status == loop.stop_status and not stop.detail:
+    if status == loop.stop_status and not detail:
         c = cast("SupportsStop", loop.ctrl)  # a stop of its margin: the controller has one
         value = float(c.stop_margin(stop.x[:n], stop.x[n : 2 * n], loop.xi_of(stop.x)))
         name = getattr(c, "stop_name", "the stop margin")
@@ -554,12 +504,12 @@ def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
         )
     elif status == "diverged":
         message = f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}"
-    elif status == "left_domain":  # the controller raised: its state left where it is defined
-        message = f"{stop.detail} {where}"
-    elif status in ("nan", "singular_gain", loop.stop_status):
-        message = f"{stop.detail} became NaN or inf {where}"
+    elif status == "nan":
+        message = f"{detail} became NaN or inf {where}"
+    elif status == "integration_failed":
+        message = f"the integrator ({o.method}) failed: {detail} {where}"
     else:
-        message = f"the integrator ({o.method}) failed: {stop.detail} {where}"
+        message = f"{detail} {where}"
     if stop.t_ok is not None:
         message += (
             f" (a trial point of the integrator; the trajectory ends at the last accepted "

@@ -102,20 +102,6 @@ def solver_class(method: str) -> type[OdeSolver]:
     return cast("type[OdeSolver]", getattr(si, method))
 
 
-def _event_root(
-    ev: Callable[[float, np.ndarray], float],
-    sol: DenseOutput,
-    t_old: float,
-    t_new: float,
-    gb: float,
-) -> float:
-    from scipy.optimize import brentq
-
-    if gb == 0:
-        return t_new
-    return float(brentq(lambda tt: ev(tt, sol(tt)), t_old, t_new, xtol=4 * _EPS, rtol=4 * _EPS))
-
-
 def _failed(solver: OdeSolver, msg: str | None, monitor: Monitor) -> Stop:
     y = np.array(solver.y, dtype=float)
     if monitor.recent(y.size) and monitor.bad_x is not None:
@@ -134,19 +120,28 @@ def _samples_at_stop(
     return k_end
 
 
+def _event_root(
+    ev: Callable[[float, np.ndarray], float], sol: DenseOutput, t_old: float, t_new: float
+) -> float:
+    from scipy.optimize import brentq
+
+    return float(brentq(lambda tt: ev(tt, sol(tt)), t_old, t_new, xtol=4 * _EPS, rtol=4 * _EPS))
+
+
 def _step_stop(
     solver: OdeSolver, events: Sequence[Callable[[float, np.ndarray], float]], g_old: list[float]
 ) -> tuple[list[float], float | None, int, DenseOutput | None]:
     """The events at the end of the accepted step: (their values, the first root of a sign
-    change (+ to -) in the step or ``None``, which event, the step's interpolant or None)."""
-    t_old, t_new, y_new = solver.t_old, solver.t, solver.y
+    change (+ to -) in the step, by Brent's method on the step's interpolant as
+    ``solve_ivp`` does, or ``None``, which event, the step's interpolant or None)."""
+    t_old, t_new = solver.t_old, solver.t
     sol = None
-    g_new = [ev(t_new, y_new) for ev in events]
+    g_new = [ev(t_new, solver.y) for ev in events]
     t_stop, which = None, -1
     for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
         if ga > 0 and gb <= 0:
             sol = solver.dense_output() if sol is None else sol
-            root = _event_root(events[i], sol, t_old, t_new, gb)
+            root = t_new if gb == 0 else _event_root(events[i], sol, t_old, t_new)
             if t_stop is None or root < t_stop:
                 t_stop, which = root, i
     return g_new, t_stop, which, sol
@@ -188,28 +183,8 @@ def integrate(
         x_bad = np.array(x0, dtype=float)
         return Stop(monitor.bad_status, t0, x_bad, monitor.bad_what), t0, x0, None, 0
     solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
-    # Dop853 holds the steps with samples and writes their rows in one pass, by the end
-    flush = getattr(solver, "flush_samples", lambda: None)
-    try:
-        return _advance(solver, t0, x0, t_out, out, events, opts, progress, monitor)
-    finally:
-        flush()
-
-
-def _advance(
-    solver: OdeSolver,
-    t0: float,
-    x0: np.ndarray,
-    t_out: np.ndarray,
-    out: np.ndarray,
-    events: Sequence[Callable[[float, np.ndarray], float]],
-    opts: SolverOptions,
-    progress: Callable[[float], None] | None,
-    monitor: Monitor,
-) -> tuple[Stop | None, float, np.ndarray, float | None, int]:
-    """The stepping loop of :func:`integrate` (its arguments and its result)."""
-    # the samples of a step into their rows (Dop853: at its flush), else from its
-    # interpolant
+    # the samples of a step into their rows: Dop853 holds the steps with samples and writes
+    # their rows in one pass, at its flush; another solver from the step's interpolant
     fill = getattr(solver, "sample_later", None) or (
         lambda ts, k, t_hi, rows: _samples_at_stop(solver.dense_output(), ts, k, t_hi, rows)
     )
@@ -219,48 +194,52 @@ def _advance(
     t_next = times[0] if n_out else math.inf  # the next sample time
     budget = opts["budget"]
     t_pace, pace = t0, PACE_STEPS  # the time of the last pace check, steps until the next
-    while True:
-        pace -= 1
-        if pace == 0 and math.isfinite(budget[0]):
-            detail = pace_stop(
-                t_pace, solver.t, PACE_STEPS, opts["t_final"], budget[0], opts["max_steps"]
-            )
-            if detail is not None:
-                y = solver.y.copy()
-                return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
-            t_pace, pace = solver.t, PACE_STEPS
-        if budget[0] <= 0:
-            stop = budget_spent(opts["max_steps"], solver.t, solver.y)
-            return stop, solver.t, stop.x, None, k_out
-        budget[0] -= 1
-        msg = solver.step()
-        if solver.status == "failed":
-            stop = _failed(solver, msg, monitor)
-            x_ok = stop.x_ok if stop.x_ok is not None else stop.x
-            return stop, solver.t, x_ok, None, k_out
-        t_old, t_new, y_new = solver.t_old, solver.t, solver.y
-        if not math.isfinite(y_new.dot(y_new)) and not np.all(np.isfinite(y_new)):
-            stop = Stop(
-                "nan", t_new, np.array(y_new, dtype=float), "the integrated state", t_old, None
-            )
-            return stop, t_old, y_new, None, k_out
-        g_new, t_stop, which, sol = _step_stop(solver, events, g_old)
-        if t_stop is not None:  # then the step's interpolant is made
-            dense = cast("DenseOutput", sol)
-            k_out = _samples_at_stop(dense, t_out, k_out, t_stop, out)
-            x_stop = np.asarray(dense(t_stop), dtype=float)
-            status = monitor.stop_status if which == 0 else "diverged"
-            return Stop(status, t_stop, x_stop, ""), t_stop, x_stop, None, k_out
-        if t_next <= t_new:
-            # the dense output costs 3 more evaluations (DOP853): only for steps with samples
-            k_out = fill(t_out, k_out, t_new, out)
-            t_next = times[k_out] if k_out < n_out else math.inf
-        g_old = g_new
-        if progress is not None:
-            progress(t_new)
-        if solver.status == "finished":
-            step = getattr(solver, "h_abs", None)
-            return None, t_new, y_new.copy(), step, k_out
+    try:
+        while True:
+            pace -= 1
+            if pace == 0 and math.isfinite(budget[0]):
+                detail = pace_stop(
+                    t_pace, solver.t, PACE_STEPS, opts["t_final"], budget[0], opts["max_steps"]
+                )
+                if detail is not None:
+                    y = solver.y.copy()
+                    return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
+                t_pace, pace = solver.t, PACE_STEPS
+            if budget[0] <= 0:
+                stop = budget_spent(opts["max_steps"], solver.t, solver.y)
+                return stop, solver.t, stop.x, None, k_out
+            budget[0] -= 1
+            msg = solver.step()
+            if solver.status == "failed":
+                stop = _failed(solver, msg, monitor)
+                return stop, solver.t, stop.x if stop.x_ok is None else stop.x_ok, None, k_out
+            t_old, t_new, y_new = solver.t_old, solver.t, solver.y
+            if not math.isfinite(y_new.dot(y_new)) and not np.all(np.isfinite(y_new)):
+                y_bad = np.array(y_new, dtype=float)
+                return (
+                    Stop("nan", t_new, y_bad, "the integrated state", t_old),
+                    t_old,
+                    y_new,
+                    None,
+                    k_out,
+                )
+            g_old, t_stop, which, sol = _step_stop(solver, events, g_old)
+            if t_stop is not None:  # then the step's interpolant is made
+                dense = cast("DenseOutput", sol)
+                k_out = _samples_at_stop(dense, t_out, k_out, t_stop, out)
+                x_stop = np.asarray(dense(t_stop), dtype=float)
+                status = monitor.stop_status if which == 0 else "diverged"
+                return Stop(status, t_stop, x_stop, ""), t_stop, x_stop, None, k_out
+            if t_next <= t_new:
+                # the dense output costs 3 more evaluations (DOP853): only for steps with samples
+                k_out = fill(t_out, k_out, t_new, out)
+                t_next = times[k_out] if k_out < n_out else math.inf
+            if progress is not None:
+                progress(t_new)
+            if solver.status == "finished":
+                return None, t_new, y_new.copy(), getattr(solver, "h_abs", None), k_out
+    finally:
+        getattr(solver, "flush_samples", lambda: None)()
 
 
 def solver_options(loop: ClosedLoop) -> SolverOptions:
@@ -296,11 +275,11 @@ def run_continuous(
             loop.switch(seg, x)  # the left limit at ta ended the previous segment
         inner = grid[(grid > ta) & (grid < tb)]
         loop.record(ta, x)
-        rows = loop.record_rows(inner.size)  # the samples go straight into the records
+        rows = loop.records.reserve(inner.size)  # the samples go straight into the records
         stop, _, x, step, k = integrate(
             rhs, ta, x, tb, inner, rows, events, opts, step, report, loop.monitor
         )
-        loop.commit_rows(inner[:k])
+        loop.records.commit(inner[:k], loop.seg)
         if stop is not None:
             break
         loop.record(tb, x)

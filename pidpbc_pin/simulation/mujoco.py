@@ -647,11 +647,9 @@ def run_mujoco(o: Options) -> Trajectory:
     substeps = max(1, math.ceil(o.period / o.max_step - 1e-9))
     plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping, friction=False)
     plant.reset(o.q0, o.v0)
-    loop = ClosedLoop(o)
     # MuJoCo integrates no auxiliary quadrature (PID-PBC's V_N along the motion): the
     # diagnostics fall back to the controller's own V_N(q_u) per sample
-    loop.n_aux, loop.i_w = 0, loop.i_aux
-    loop.dim = loop.i_w
+    loop = ClosedLoop(o, auxiliary=False)
     run = _MujocoRun(loop, plant, progress_reporter(o))
     wall0 = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore"):

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import cast
 
 import numpy as np
 import pinocchio as pin
@@ -24,7 +23,7 @@ from ..errors import PidPbcError
 from ..protocols import FloatArray, IntArray
 from .closed_loop import ClosedLoop, NonFinite, Stop, budget_spent, finite, law_failure
 from .options import MAX_FIXED_STEP, fmt
-from .protocol import Controller, SupportsStop
+from .protocol import Controller
 
 #: the RK4 arithmetic, compiled: imports Numba, so it loads with the first fast step
 _rk4 = LazyModule("pidpbc_pin._kernels_numba")
@@ -104,10 +103,9 @@ class _Ticker:
             raise NonFinite(t, x.copy(), *law_failure(exc)) from exc
         if not finite(tau):
             raise NonFinite(t, x.copy(), f"the controller's torque ({fmt(tau)})")
-        if loop.watch:  # the law is evaluated, hence can be singular, at the ticks only
-            margin = float(cast("SupportsStop", loop.ctrl).stop_margin(q, v, xi))
-            if loop.sign0 * margin / loop.scale0 - loop.opts.det_threshold <= 0:
-                raise NonFinite(t, x.copy(), "", loop.stop_status or "singular_gain")
+        # the law is evaluated, hence can be singular, at the ticks only
+        if loop.watch and loop.margin(q, v, xi) <= 0:
+            raise NonFinite(t, x.copy(), "", loop.monitor.stop_status)
         loop.held_xi = xi
         loop.ticks.append(tau)
         loop.held_tau = tau
