@@ -123,9 +123,7 @@ def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypa
     the end: the rows of dense_output() (to 1e-13), the same nfev as a lockstep solver
     sampled by dense_output(), nothing written for a step without samples; with a field
     that has ``many``, the extra stages of the steps held made together at each flush."""
-    from pidpbc_pin.simulation import dop853
-
-    monkeypatch.setattr(dop853._Pending, "CAPACITY", 16)  # several flushes on the way
+    monkeypatch.setattr(Dop853, "CAPACITY", 16)  # several flushes on the way
     sizes: list[int] = []
     fun = _with_many(_linear(n), sizes) if together else _linear(n)
     kw = {"rtol": 1e-9, "atol": 1e-11}
@@ -146,7 +144,7 @@ def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypa
         assert b.sample_later(t_out, k, b.t, got) == k_end
         assert a.nfev == b.nfev and a.t == b.t
         k, steps = k_end, steps + 1
-    assert steps_held > 2 * type(b._pending).CAPACITY  # several flushes on the way
+    assert steps_held > 2 * b.CAPACITY  # several flushes on the way
     assert k == t_out.size
     assert np.isnan(got[-1]).all()  # the last steps wait for the flush
     b.flush_samples()

@@ -384,8 +384,7 @@ def test_a_segment_is_read_through_a_slice_of_the_records():
 
     seg = np.array([0, 0, 0, 1, 1, 2])
     assert _rows(seg, 0) == slice(0, 3) and _rows(seg, 1) == slice(3, 5)
-    assert _rows(seg, 2) == slice(5, 6) and _rows(seg, 3) is None
-    np.testing.assert_array_equal(_rows(np.array([0, 1, 0]), 0), [0, 2])  # not consecutive
+    assert _rows(seg, 2) == slice(5, 6) and _rows(seg, 3) == slice(6, 6)  # no sample
 
 
 def test_pinocchio_results_join_into_one_array_as_concatenate_does():

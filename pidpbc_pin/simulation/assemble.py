@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping, Sequence
-from typing import Any, TypeAlias, cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -36,17 +36,17 @@ class _Signals:
         self._values: dict[str, FloatArray | None] = {}
 
     @functools.cached_property
-    def batches(self) -> list[tuple[Rows, SignalBatchLike]]:
+    def batches(self) -> list[tuple[slice, SignalBatchLike]]:
         """(rows, signal batch) of each segment; empty unless every controller has one.
 
         A segment's samples are consecutive, so its rows are a slice: the batch reads views
-        of the recorded states, and its results are written back without a gather."""
-        batches: list[tuple[Rows, SignalBatchLike]] = []
+        of the recorded states."""
+        batches: list[tuple[slice, SignalBatchLike]] = []
         controllers = self.loop.opts.controllers
         if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
             for i, c in enumerate(controllers):
                 rows = _rows(self.seg, i)
-                if rows is not None:
+                if rows.stop > rows.start:
                     aux = None if self.aux is None else self.aux[rows]
                     batch = cast("SupportsSignalBatch", c).signal_batch(
                         self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
@@ -150,8 +150,8 @@ class _Signals:
             return {name: None for name in DIAGNOSTICS}
         tau, parts = self.applied, []
         for i, c in enumerate(controllers):
-            rows = np.flatnonzero(self.seg == i)
-            if rows.size == 0:
+            rows = _rows(self.seg, i)
+            if rows.stop == rows.start:
                 continue
             aux = None if self.aux is None else self.aux[rows]
             values = cast("SupportsDiagnostics", c).diagnostics(
@@ -161,9 +161,6 @@ class _Signals:
         out = _merge(self.N, parts)
         return {name: out.get(name) for name in DIAGNOSTICS}
 
-
-#: Rows of the samples of one segment: a slice (consecutive samples) or their indices.
-Rows: TypeAlias = "slice | IntArray"
 
 #: Diagnostics computed from the same terms, evaluated together when one is read.
 _TOGETHER = {
@@ -175,21 +172,17 @@ _TOGETHER = {
 }
 
 
-def _rows(seg: IntArray, i: int) -> Rows | None:
-    """The rows of segment i (``None`` when it has no sample): a slice when consecutive."""
-    rows = (seg == i).nonzero()[0]
-    if rows.size == 0:
-        return None
-    first, last = int(rows[0]), int(rows[-1])
-    return slice(first, last + 1) if last - first + 1 == rows.size else rows
+def _rows(seg: IntArray, i: int) -> slice:
+    """The rows of segment i, a slice (a run records its segments one after the other)."""
+    return slice(int(np.searchsorted(seg, i, "left")), int(np.searchsorted(seg, i, "right")))
 
 
 def _merge(
-    N: int, parts: list[tuple[Rows, Mapping[str, FloatArray | None]]]
+    N: int, parts: list[tuple[slice, Mapping[str, FloatArray | None]]]
 ) -> dict[str, FloatArray | None]:
     """Per-segment values (rows, {name: array or None}) into arrays over all N samples (NaN
     where no segment gave a value; ``None`` where none did)."""
-    pieces: dict[str, list[tuple[Rows, np.ndarray]]] = {}
+    pieces: dict[str, list[tuple[slice, np.ndarray]]] = {}
     for rows, values in parts:
         for name, val in values.items():
             if name in DIAGNOSTICS:
@@ -199,18 +192,9 @@ def _merge(
     return {name: _join(N, p, p[0][1].shape[1:]) if p else None for name, p in pieces.items()}
 
 
-def _join(N: int, pieces: list[tuple[Rows, np.ndarray]], tail: tuple[int, ...]) -> np.ndarray:
+def _join(N: int, pieces: list[tuple[slice, np.ndarray]], tail: tuple[int, ...]) -> np.ndarray:
     """Per-segment arrays (rows, values of shape (rows, *tail)) as one array over the N
-    samples, NaN where none: one concatenation when the segments' slices tile the samples
-    in order (a run's segments do)."""
-    stop = 0
-    for rows, _ in pieces:
-        if not (isinstance(rows, slice) and rows.start == stop and rows.step is None):
-            break
-        stop = rows.stop
-    else:
-        if pieces and stop == N:
-            return np.concatenate([val for _, val in pieces])
+    samples, NaN where none."""
     out = np.full((N, *tail), np.nan)
     for rows, val in pieces:
         out[rows] = val

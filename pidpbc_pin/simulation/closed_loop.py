@@ -143,9 +143,7 @@ def law_failure(exc: Exception) -> tuple[str, str]:
     """(what failed, status) of a controller that raised: ``"singular_gain"`` for a
     :class:`~pidpbc_pin.errors.GainError`, the error's own ``run_status`` where it names one
     (an IDA-PBC state outside its solved interval: ``"left_domain"``), else ``"nan"``."""
-    if isinstance(exc, GainError):
-        return f"the control law ({exc})", "singular_gain"
-    status = getattr(exc, "run_status", None)
+    status = "singular_gain" if isinstance(exc, GainError) else getattr(exc, "run_status", None)
     if isinstance(status, str) and status in STATUSES:
         return f"the control law ({exc})", status
     return f"the controller's torque ({exc})", "nan"

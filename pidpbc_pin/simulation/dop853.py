@@ -284,37 +284,12 @@ def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
 
 
 @compile_function
-def _keep(P, S, m, K, f_new, y_old, y, h, t_old, k, j, rows):  # pragma: no cover - compiled
-    """Block m of the steps held: P[m] = (K[:rows], f_new, ..., y_old, y), S[m] = (h, t_old,
-    k, j); ``rows`` = 12 (the extra stages made later) or 16 (made already, in K)."""
-    n = y.shape[0]
-    for r in range(rows):
-        for i in range(n):
-            P[m, r, i] = K[r, i]
-    for i in range(n):
-        P[m, 12, i] = f_new[i]
-        P[m, 16, i] = y_old[i]
-        P[m, 17, i] = y[i]
-    S[m, 0] = h
-    S[m, 1] = t_old
-    S[m, 2] = k
-    S[m, 3] = j
-
-
-@compile_function
 def _stage_rows(P, S, s):  # pragma: no cover - compiled
-    """Stage s's state of every block held: y_old + h sum_{j<s} a_sj K[j], as (m, n)."""
-    m, n = P.shape[0], P.shape[2]
-    out = np.empty((m, n))
-    for b in range(m):
-        h = S[b, 0]
-        for i in range(n):
-            acc = 0.0
-            for j in range(s):
-                a = A[s, j]
-                if a != 0.0:
-                    acc += a * P[b, j, i]
-            out[b, i] = P[b, 16, i] + h * acc
+    """Stage s's state of every block held (its K in rows 0..15, y_old in row 16, h in
+    S[b, 0]): the arithmetic of :func:`_stage`, as (m, n)."""
+    out = np.empty((P.shape[0], P.shape[2]))
+    for b in range(P.shape[0]):
+        out[b] = _stage(P[b], s, P[b, s - 1], P[b, 16], S[b, 0])
     return out
 
 
@@ -410,8 +385,12 @@ class Dop853:
         self.h_previous = 0.0
         many = getattr(fun, "many", None)
         self._many = many if callable(many) else None
-        self._pending = _Pending(n)
-        self._pending.flush = self.flush_samples
+        # the steps held by sample_later: m of them, written at t_out into out
+        self._P, self._S, self._m = np.empty((0, 18, n)), np.empty((0, 4)), 0
+        self._t_out: np.ndarray | None = None
+        self._out: np.ndarray | None = None
+        self._source: np.ndarray | None = None  # the times of sample_later, as floats
+        self._times: list[float] = []
 
     def _as_array_field(self, fun: Callable[..., Any], t0: float, y: np.ndarray) -> Any:
         """(``fun`` itself where it returns float64 arrays of y's shape, else a wrapper that
@@ -513,20 +492,29 @@ class Dop853:
         return Dop853Interpolant(self.t_old, self.t, self.y_old, F)
 
     # -------------------------------------------------------------- sampling in bulk
+    #: steps held at most by :meth:`sample_later` (128 blocks of a state of 6 take 110 kB;
+    #: a flush's fixed cost is shared by 128 steps)
+    CAPACITY = 128
+
     def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """Rows ``out[j] = y(t_out[j])`` for j = k, k+1, ... while ``t_out[j] <= t_hi``
         (t_out increasing, inside the last step), written at the next
         :meth:`flush_samples` (or when the buffer is full; a call into other arrays flushes
         first). Returns the j after the last row it will write; ``nfev`` counts the three
         extra evaluations now (made now, or with ``fun.many`` at the flush for every step
-        held). ``t_out`` is read once: keep it unchanged while sampling into it."""
-        pend = self._pending
-        if t_out is not pend.source:
-            pend.read(t_out)
-        j = bisect.bisect_right(pend.times, t_hi, k)
+        held). ``t_out`` is read once: keep it unchanged while sampling into it.
+
+        A step held is a block of :attr:`_P`, (18, n): its stages (rows 0..15; 13..15 made
+        at the flush where the field has ``many``), y_old (16), y (17), and a row of
+        :attr:`_S`: (h, t_old, k, j)."""
+        if t_out is not self._source:
+            self._source, self._times = t_out, t_out.tolist()
+        j = bisect.bisect_right(self._times, t_hi, k)
         if j <= k:
             return j
-        pend.into(t_out, out)
+        if t_out is not self._t_out or out is not self._out:
+            self.flush_samples()
+            self._t_out, self._out = t_out, out
         if self.t == self.t_old:
             out[k:j] = self.y
             return j
@@ -536,11 +524,14 @@ class Dop853:
             rows = 16
         else:
             self.nfev += 3
-        m = pend.m
-        _keep(pend.blocks, pend.scalars, m, self.K, self.f_new, self.y_old, self.y,
-              self.h_previous, self.t_old, k, j, rows)  # fmt: skip
-        pend.m = m + 1
-        if pend.m == pend.CAPACITY:
+        if self._P.shape[0] == 0:
+            self._P, self._S = np.zeros((self.CAPACITY, 18, self.n)), np.zeros((self.CAPACITY, 4))
+        P = self._P[self._m]
+        P[:rows] = self.K[:rows]
+        P[12], P[16], P[17] = self.f_new, self.y_old, self.y
+        self._S[self._m] = (self.h_previous, self.t_old, k, j)
+        self._m += 1
+        if self._m == self.CAPACITY:
             self.flush_samples()
         return j
 
@@ -552,15 +543,14 @@ class Dop853:
 
     def flush_samples(self) -> None:
         """Write the rows of the steps held by :meth:`sample_later`."""
-        pend = self._pending
-        m = pend.m
+        m = self._m
         if m == 0:
             return
-        P, S = pend.blocks[:m], pend.scalars[:m]
+        P, S = self._P[:m], self._S[:m]
         if self._many is not None:
             self._extra_held(P, S)
-        _fill_steps(P, S, pend.t_out, pend.out)
-        pend.m = 0
+        _fill_steps(P, S, self._t_out, self._out)
+        self._m = 0
 
     def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
         """The extra stages 13..15 of every block held, a stage at a time: the states by one
@@ -569,34 +559,3 @@ class Dop853:
         many = cast("Callable[[np.ndarray, np.ndarray], np.ndarray]", self._many)
         for s, c in _EXTRA:
             P[:, s] = many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
-
-
-class _Pending:
-    """The steps of :meth:`Dop853.sample_later` whose rows are not written yet: per step its
-    stages and ends (y_old, y) in one (18, n) block and (h, t_old, k, k_end)."""
-
-    #: steps held at most (128 blocks of a state of 6 take 110 kB; a flush's fixed cost is
-    #: shared by 128 steps)
-    CAPACITY = 128
-
-    def __init__(self, n: int) -> None:
-        self.n, self.m = n, 0  # steps held, in the first m entries of:
-        self.blocks = np.empty((0, 18, n))
-        self.scalars = np.empty((0, 4))
-        self.t_out: np.ndarray | None = None  # where the steps held write
-        self.out: np.ndarray | None = None
-        self.source: np.ndarray | None = None  # the times of sample_later, as floats
-        self.times: list[float] = []
-        self.flush: Callable[[], None] = lambda: None
-
-    def read(self, t_out: np.ndarray) -> None:
-        self.source, self.times = t_out, t_out.tolist()
-
-    def into(self, t_out: np.ndarray, out: np.ndarray) -> None:
-        """The next step held writes out[k:j] at t_out[k:j] (other arrays: flush first)."""
-        if t_out is not self.t_out or out is not self.out:
-            self.flush()
-            self.t_out, self.out = t_out, out
-        if self.blocks.shape[0] == 0:
-            self.blocks = np.zeros((self.CAPACITY, 18, self.n))
-            self.scalars = np.zeros((self.CAPACITY, 4))

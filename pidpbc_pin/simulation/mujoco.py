@@ -131,18 +131,13 @@ def _floor_inertial(
     The tensor gets :math:`(\\delta - \\lambda_{min})\\mathbb 1` added (same principal axes,
     triangle inequality kept). Returns (added mass [kg], added moment [kg m^2]) or None.
     """
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
     inertial = _child(link, "inertial")
     mass_el = _child(inertial, "mass", value="0")
-    inertia_el = _child(
-        inertial, "inertia", **dict.fromkeys(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), "0")
-    )
+    inertia_el = _child(inertial, "inertia", **dict.fromkeys(keys, "0"))
     mass = float(mass_el.get("value", "0"))
-    i = {k: float(inertia_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-    tensor = [
-        [i["ixx"], i["ixy"], i["ixz"]],
-        [i["ixy"], i["iyy"], i["iyz"]],
-        [i["ixz"], i["iyz"], i["izz"]],
-    ]
+    xx, xy, xz, yy, yz, zz = (float(inertia_el.get(k, "0")) for k in keys)
+    tensor = [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]
     lam = float(np.linalg.eigvalsh(np.array(tensor))[0])
     dm = max(min_mass - mass, 0.0)
     di = max(min_inertia - lam, 0.0)
@@ -267,12 +262,7 @@ class MujocoPlant:
         mujoco = _import_mujoco()
         #: the mujoco module (imported when the plant is built)
         self.mj = mujoco
-        integrators = {
-            "RK4": mujoco.mjtIntegrator.mjINT_RK4,
-            "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-            "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-        }
+        integrators = ("RK4", "Euler", "implicit", "implicitfast")
         if integrator not in integrators:
             raise ConfigurationError(
                 f"integrator must be one of {', '.join(integrators)}, got {integrator!r}"
@@ -294,7 +284,7 @@ class MujocoPlant:
         self.model = m = _compile(mujoco, prepared, getattr(robot, "source", None))
         self._map_joints()
         m.opt.timestep = timestep
-        m.opt.integrator = integrators[integrator]
+        m.opt.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator.upper())
         m.opt.gravity[:] = np.asarray(robot.gravity, dtype=float)
         off = mujoco.mjtDisableBit
         flags = int(off.mjDSBL_CONTACT) | int(off.mjDSBL_AUTORESET)
@@ -487,24 +477,18 @@ class _MujocoRun:
         self.applied = tau if self.d_const is None else tau + self.d_const
         plant.data.qfrc_applied[plant.actuated_dof] = self.applied
 
-    def steps(self, d: mujoco.MjData, ta: float, length: float, count: int = 1) -> None:
-        """``count`` MuJoCo steps of ``length`` [s] on ``d`` from time ``ta`` [s]; a
-        time-varying disturbance is held over each step at its midpoint value."""
+    def steps(self, d: mujoco.MjData, ta: float, length: float) -> None:
+        """One MuJoCo step of ``length`` [s] on ``d`` from time ``ta`` [s]; a time-varying
+        disturbance is held over it at its midpoint value."""
         plant = self.plant
-        mj, m = plant.mj, plant.model
+        if self.d_fun is not None:
+            extra = np.asarray(self.d_fun(ta + 0.5 * length), dtype=float)
+            d.qfrc_applied[plant.actuated_dof] = self.applied + extra
         if length != self.h:
-            m.opt.timestep = length
-        try:
-            if self.d_fun is None:
-                mj.mj_step(m, d, count)
-            else:
-                for j in range(count):
-                    extra = np.asarray(self.d_fun(ta + (j + 0.5) * length), dtype=float)
-                    d.qfrc_applied[plant.actuated_dof] = self.applied + extra
-                    mj.mj_step(m, d)
-        finally:
-            m.opt.timestep = self.h
-        self.i += count
+            plant.model.opt.timestep = length
+        plant.mj.mj_step(plant.model, d)
+        plant.model.opt.timestep = self.h
+        self.i += 1
 
     def read(self, d: mujoco.MjData, x: FloatArray) -> None:
         """The MuJoCo state of ``d`` into x[:2n] (paper's order)."""
@@ -521,29 +505,15 @@ class _MujocoRun:
         length = (t1 - t0) / n_steps
         if abs(length - self.h) <= 1e-9 * self.h:
             length = self.h  # a whole tick: MuJoCo's own step (no rounding of timestep)
-        d = self.plant.data
-        j = 0  # steps taken in this interval
-        for ts in t_out.tolist():
-            # the step [t0 + i L, t0 + (i + 1) L) holding ts, by the same arithmetic as
-            # its ends (a sample on an end is the state there)
-            i = min(max(int((ts - t0) // length), 0), n_steps - 1)
-            while i > 0 and t0 + i * length > ts:
-                i -= 1
-            while i < n_steps - 1 and t0 + (i + 1) * length <= ts:
-                i += 1
-            if i > j:
-                self.steps(d, t0 + j * length, length, i - j)
-                j = i
+        d, times, k = self.plant.data, t_out.tolist(), 0
+        for j in range(n_steps):
+            # the samples in the step [t0 + j L, t0 + (j + 1) L) (the last to t1)
             ta = t0 + j * length
-            xs = x.copy()
-            if ts == ta:
-                self.read(d, xs)
-                self.check(ts, xs)
-                self.record(ts, xs)
-            else:
-                self.sample(d, ta, ts, xs)
-        if n_steps > j:
-            self.steps(d, t0 + j * length, length, n_steps - j)
+            tb = t0 + (j + 1) * length if j < n_steps - 1 else math.inf
+            while k < len(times) and times[k] < tb:
+                self.sample(d, ta, times[k], x.copy())
+                k += 1
+            self.steps(d, ta, length)
         self.read(d, x)
         self.check(t1, x)
         if self.report is not None:
@@ -551,15 +521,17 @@ class _MujocoRun:
         return None, x
 
     def sample(self, d: mujoco.MjData, ta: float, ts: float, x: FloatArray) -> None:
-        """Record the state at ts [s] inside the step of ``d`` that starts at ta: one MuJoCo
-        step of the partial length ts - ta from the step's start, made on a copy of ``d``
-        (``mj_copyData``), so that the run goes on from ``d`` as it was."""
-        plant, scratch = self.plant, self.scratch
-        plant.mj.mj_copyData(scratch, plant.model, d)
-        self.steps(scratch, ta, ts - ta)
-        self.read(scratch, x)
+        """Record the state at ts [s] in the step of ``d`` that starts at ta: ``d``'s own at
+        ta, else one MuJoCo step of the partial length ts - ta from the step's start, made
+        on a copy of ``d`` (``mj_copyData``), so that the run goes on from ``d`` as it was."""
+        if ts != ta:
+            plant, d_ts = self.plant, self.scratch
+            plant.mj.mj_copyData(d_ts, plant.model, d)
+            self.steps(d_ts, ta, ts - ta)
+            d = d_ts
+        self.read(d, x)
         self.check(ts, x)
-        self.record(ts, x, scratch)
+        self.record(ts, x, d)
 
     def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
@@ -668,20 +640,14 @@ def _result(
     """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
     traj = assemble(loop, status, message, wall)
     qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
-    # the deferred signals: their arrays (None for a signal the controller has not) by name
-    pending: Callable[[str], dict[str, FloatArray | None]] | None
-    pending = traj.__dict__.get("_deferred")
-    if pending is None:
-        traj.qdd = qdd
-    else:  # the signals stay deferred; qdd is MuJoCo's, not the Pinocchio plant's
-        deferred = pending
+    deferred = traj.__dict__["_deferred"]  # the signals stay deferred; qdd is MuJoCo's
 
-        def evaluate(part: str = "all") -> dict[str, FloatArray | None]:
-            values = {} if part == "qdd" else deferred(part)  # qdd: MuJoCo's own
-            values["qdd"] = qdd
-            return values
+    def evaluate(part: str = "all") -> dict[str, FloatArray | None]:
+        values = {} if part == "qdd" else dict(deferred(part))
+        values["qdd"] = qdd
+        return values
 
-        traj.__dict__["_deferred"] = evaluate
+    traj.__dict__["_deferred"] = evaluate
     traj.engine = "mujoco"
     model = run.plant.model
     stages = 4 if model.opt.integrator == run.plant.mj.mjtIntegrator.mjINT_RK4 else 1

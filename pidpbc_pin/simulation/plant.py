@@ -22,7 +22,6 @@ from collections.abc import Callable
 from typing import cast
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from ..protocols import FloatArray
@@ -65,7 +64,7 @@ class Plant:
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
         self._fd = robot.generalized_forward_dynamics
-        # direct pin.aba on the permuted vectors when the configuration is the coordinates
+        # pin.aba on the permuted vectors is the dynamics when the configuration is the coordinates
         self.direct_aba = not robot.has_continuous_joints and not robot.has_springs
         inv = robot.tangent_index
         self.permutation = None if inv is None else (inv, robot.velocity_index)
@@ -93,14 +92,7 @@ class Plant:
             gen[self.s :] += self.disturbance_constant
         elif self.disturbance_function is not None:
             gen[self.s :] += cast("FloatArray", self.disturbance(t))  # a function: not None
-        force = gen if self.D is None else gen - self.D * v
-        if not self.direct_aba:
-            return self._fd(q, v, force)
-        r = self.robot
-        if self.permutation is None:
-            return np.array(pin.aba(r.model, r.data, q, v, force))
-        inv, idx = self.permutation
-        return pin.aba(r.model, r.data, q[inv], v[inv], force[inv])[idx]
+        return self._fd(q, v, gen if self.D is None else gen - self.D * v)
 
     @property
     def plain(self) -> bool:

@@ -16,7 +16,6 @@ from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike
 
 from .._lazy import LazyModule
 from ..errors import PidPbcError
@@ -61,10 +60,6 @@ class _Ticker:
         self.noise = o.noise_std
         self.rng = None if self.noise is None else np.random.default_rng(o.seed)
         self.stepper: _FixedStep | None = None  # told the held torque at each tick
-        self._update_of: object = None  # the controller whose update call is cached
-        # sampled_update(q, v, xi, period, memory) -> (tau, xi, memory); memory is the
-        # controller's own (opaque here)
-        self._update: Callable[..., tuple[ArrayLike, ArrayLike, object]] | None = None
 
     def measure(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
         n = self.loop.n
@@ -77,18 +72,14 @@ class _Ticker:
         return q, v
 
     def update(self, c: Controller, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(tau_k, xi_k) by the controller's ``sampled_update(q, v, xi, period, memory) ->
+        (tau, xi, memory)`` (its unchecked variant where it has one: the measured (q, v) are
+        fresh finite float64 copies), memory its own; else by holding the previous rate."""
         loop = self.loop
-        if c is not self._update_of:
-            # the measured (q, v) are fresh finite float64 copies: the unchecked update applies
-            self._update_of = c
-            self._update = getattr(c, "sampled_update_unchecked", None) or getattr(
-                c, "sampled_update", None
-            )
-        update = self._update
+        update = getattr(c, "sampled_update_unchecked", None) or getattr(c, "sampled_update", None)
         if update is not None:
             tau, xi, loop.memory = update(q, v, loop.held_xi, self.T, loop.memory)
-            xi = np.asarray(xi, dtype=float)
-            return np.asarray(tau, dtype=float), (xi if xi.ndim == 1 else xi.reshape(-1))
+            return np.asarray(tau, dtype=float), np.asarray(xi, dtype=float).reshape(-1)
         xi = loop.held_xi if loop.memory is None else loop.held_xi + self.T * loop.memory
         tau, rate = c.control(q, v, xi)
         loop.memory = np.asarray(rate, dtype=float).reshape(-1)
@@ -178,29 +169,20 @@ class _FixedStep:
         self._force = np.zeros(n)  # the held generalised force, in Pinocchio's joint order
         p = loop.plant  # where the actuated coordinates sit in it:
         self._actuated = np.arange(p.s, n) if p.permutation is None else p.permutation[1][p.s :]
-        self.fast = self._make_fast() if self._fast_applies() else None
+        # the fast step: pin.aba under the held force, where the force is constant over a tick
+        self.fast: _Step | None = None
+        if p.direct_aba and p.D is None and p.disturbance_function is None and loop.dim == 2 * n:
+            model, data, aba, force = p.robot.model, p.robot.data, pin.aba, self._force
+            inv = np.arange(n) if p.permutation is None else p.permutation[0]
+
+            def fast(
+                t: float, x: FloatArray, q: FloatArray, v: FloatArray, out: FloatArray
+            ) -> None:
+                out[:] = aba(model, data, q, v, force)
+
+            self.fast = rk4_step(n, np.concatenate([inv, n + inv]), fast)
         self._last: tuple[FloatArray, float] | None = None  # (x, event value) of the last step
         self.hold(loop.held_tau)
-
-    def _fast_applies(self) -> bool:
-        loop, p = self.loop, self.loop.plant
-        return (
-            p.direct_aba
-            and p.D is None
-            and p.disturbance_function is None
-            and loop.n_aux == 0
-            and loop.dim == 2 * loop.n
-        )
-
-    def _make_fast(self) -> _Step:
-        loop, p = self.loop, self.loop.plant
-        n, model, data, aba, force = loop.n, p.robot.model, p.robot.data, pin.aba, self._force
-        inv = np.arange(n) if p.permutation is None else p.permutation[0]
-
-        def field(t: float, x: FloatArray, q: FloatArray, v: FloatArray, out: FloatArray) -> None:
-            out[:] = aba(model, data, q, v, force)
-
-        return rk4_step(n, np.concatenate([inv, n + inv]), field)
 
     def hold(self, tau: FloatArray) -> None:
         """The torque held over the next tick, as the fast step's generalised force in
@@ -208,7 +190,7 @@ class _FixedStep:
         if self.fast is None:
             return
         p = self.loop.plant
-        force = tau if p.limits is None else p.saturate(tau)
+        force = p.saturate(tau)
         if p.disturbance_constant is not None:
             force = force + p.disturbance_constant
         self._force[self._actuated] = force
