@@ -214,9 +214,9 @@ def _captured_segments(monkeypatch, ctrl, with_reference=True, **kw):
                 np.array(x0),
                 method="DOP853",
                 t_eval=t_out,
-                rtol=opts["rtol"],
-                atol=opts["atol"],
-                max_step=opts["max_step"],
+                rtol=opts.rtol,
+                atol=opts.atol,
+                max_step=opts.max_step,
                 first_step=None if first_step is None else min(first_step, t1 - t0),
             )  # the step size of the previous segment carried over, as integrate does
         res = original(fun, t0, x0, t1, t_out, out, events, opts, first_step, *rest)
@@ -322,7 +322,7 @@ def test_records_of_sampled_data_keep_the_held_state_and_torque():
     r = Records(dim=4, k=2, m=1, sampled=True)
     assert r.t == [] and r.size == 0
     for j in range(5):
-        r.append(float(j), np.full(4, j), seg=j // 3, xi=np.array([j, -j]), tau=np.array([2 * j]))
+        r.append(float(j), np.full(4, j), seg=j // 3, held=np.array([j, -j, 2 * j]))
     t, X, seg, xi, tau = r.arrays()
     np.testing.assert_array_equal(t, np.arange(5.0))
     np.testing.assert_array_equal(X[:, 0], np.arange(5.0))

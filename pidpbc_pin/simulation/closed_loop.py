@@ -108,6 +108,8 @@ class Monitor:
     bad_status: str = "nan"
     #: the status of a run stopped by the controller's margin (its ``stop_status``)
     stop_status: str = "singular_gain"
+    #: the integration steps the run may still take (its ``max_steps``)
+    steps_left: float = math.inf
 
     def flag(self, t: float, x: np.ndarray, what: str, status: str = "nan") -> None:
         self.bad_nfev, self.bad_t, self.bad_x = self.nfev, t, np.array(x, dtype=float)
@@ -174,18 +176,11 @@ class Records:
         self._held: list[np.ndarray] = []  # (xi, tau) of each row, sampled data
         self._open = np.empty((0, dim))  # the rows reserved last
 
-    def append(
-        self,
-        t: float,
-        x: np.ndarray,
-        seg: int,
-        xi: FloatArray | None = None,
-        tau: FloatArray | None = None,
-    ) -> None:
-        """One sample: time, state (its first dim entries), segment, held xi and tau."""
+    def append(self, t: float, x: np.ndarray, seg: int, held: FloatArray | None = None) -> None:
+        """One sample: time, state (its first dim entries), segment, held (xi, tau) (k + m)."""
         self._blocks.append((np.array([t]), np.array(x[None, : self.dim], dtype=float), seg))
         if self.sampled:
-            self._held.append(np.concatenate([cast("FloatArray", xi), cast("FloatArray", tau)]))
+            self._held.append(cast("FloatArray", held))
         self.size += 1
 
     def reserve(self, rows: int) -> np.ndarray:
@@ -234,7 +229,7 @@ class ClosedLoop:
         self.i_w = self.i_aux + self.n_aux
         self.dim = self.i_w + (1 if opts.record_dissipation else 0)
         self.plant = Plant(opts.plant, opts.damping, opts.disturbance, opts.torque_limits)
-        self.monitor = Monitor()
+        self.monitor = Monitor(steps_left=math.inf if opts.max_steps is None else opts.max_steps)
         self.records = Records(self.dim, self.k, m, self.sampled)
         self.ctrl = opts.controllers[0]
         self.seg = 0
@@ -429,7 +424,8 @@ class ClosedLoop:
     # ------------------------------------------------------------------ records
     def record(self, t: float, x: np.ndarray) -> None:
         """Keep the sample (t, x): the state, the segment and (sampled data) the held xi, tau."""
-        self.records.append(t, x, self.seg, self.held_xi, self.held_tau)
+        held = np.concatenate([self.held_xi, self.held_tau]) if self.sampled else None
+        self.records.append(t, x, self.seg, held)
 
     def recorded(self) -> Recorded:
         """The records as arrays: t (N,), q, v (N, n), xi (N, k), seg (N,), aux (N, n_aux)

@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, TypedDict, cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from .._lazy import LazyModule, lazy_type
 from .closed_loop import ClosedLoop, Monitor, Stop, budget_spent
+from .options import Options
 
 #: the package's DOP853, imported (with Numba) when a run first needs it
 _dop853 = LazyModule("pidpbc_pin.simulation.dop853")
@@ -32,19 +33,6 @@ if TYPE_CHECKING:
 else:
     DenseOutput = lazy_type("scipy.integrate", "DenseOutput")
     OdeSolver = lazy_type("scipy.integrate", "OdeSolver")
-
-
-class SolverOptions(TypedDict):
-    """What :func:`solver_options` gives :func:`integrate`."""
-
-    cls: type[OdeSolver]
-    method: str
-    rtol: float
-    atol: float
-    max_step: float
-    max_steps: int | None
-    budget: list[float]  # the steps left, shared by the segments of a run
-    t_final: float  # the run's end [s] (the pace check projects the steps to it)
 
 
 __all__ = ["PACE_FACTOR", "PACE_STEPS", "integrate", "pace_stop", "run_continuous", "solver_class"]
@@ -155,12 +143,14 @@ def integrate(
     t_out: np.ndarray,
     out: np.ndarray,
     events: Sequence[Callable[[float, np.ndarray], float]],
-    opts: SolverOptions,
+    opts: Options,
     first_step: float | None,
     progress: Callable[[float], None] | None,
     monitor: Monitor,
 ) -> tuple[Stop | None, float, np.ndarray, float | None, int]:
-    """Integrate x' = fun(t, x) from t0 to t1 with a scipy OdeSolver, sampling at t_out.
+    """Integrate x' = fun(t, x) from t0 to t1 with the OdeSolver of ``opts.method``
+    (:func:`solver_class`) at its tolerances, sampling at t_out; each accepted step spends
+    one of the run's ``monitor.steps_left``.
 
     ``t_out`` (increasing) lies strictly inside (t0, t1); the state at ``t_out[j]`` is
     written to ``out[j]`` (``out`` has ``len(t_out)`` rows of x0's size) from the dense
@@ -175,14 +165,14 @@ def integrate(
     if t1 <= t0:
         return None, t0, x0, first_step, 0
     fs = None if first_step is None else min(first_step, t1 - t0)
-    kw = {"rtol": opts["rtol"], "atol": opts["atol"]}
-    if opts["method"] != "LSODA":
-        kw["max_step"] = opts["max_step"]
+    kw = {"rtol": opts.rtol, "atol": opts.atol}
+    if opts.method != "LSODA":
+        kw["max_step"] = opts.max_step
     if not np.all(np.isfinite(fun(t0, x0))):
         # non-finite at a point of the solution itself: nothing to retry
         x_bad = np.array(x0, dtype=float)
         return Stop(monitor.bad_status, t0, x_bad, monitor.bad_what), t0, x0, None, 0
-    solver = opts["cls"](fun, t0, x0, t1, first_step=fs, **kw)
+    solver = solver_class(opts.method)(fun, t0, x0, t1, first_step=fs, **kw)
     # the samples of a step into their rows: Dop853 holds the steps with samples and writes
     # their rows in one pass, at its flush; another solver from the step's interpolant
     fill = getattr(solver, "sample_later", None) or (
@@ -192,23 +182,21 @@ def integrate(
     k_out, n_out = 0, t_out.shape[0]
     times = t_out.tolist()
     t_next = times[0] if n_out else math.inf  # the next sample time
-    budget = opts["budget"]
     t_pace, pace = t0, PACE_STEPS  # the time of the last pace check, steps until the next
     try:
         while True:
             pace -= 1
-            if pace == 0 and math.isfinite(budget[0]):
-                detail = pace_stop(
-                    t_pace, solver.t, PACE_STEPS, opts["t_final"], budget[0], opts["max_steps"]
-                )
+            if pace == 0 and math.isfinite(monitor.steps_left):
+                left = monitor.steps_left
+                detail = pace_stop(t_pace, solver.t, PACE_STEPS, opts.t_final, left, opts.max_steps)
                 if detail is not None:
                     y = solver.y.copy()
                     return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
                 t_pace, pace = solver.t, PACE_STEPS
-            if budget[0] <= 0:
-                stop = budget_spent(opts["max_steps"], solver.t, solver.y)
+            if monitor.steps_left <= 0:
+                stop = budget_spent(opts.max_steps, solver.t, solver.y)
                 return stop, solver.t, stop.x, None, k_out
-            budget[0] -= 1
+            monitor.steps_left -= 1
             msg = solver.step()
             if solver.status == "failed":
                 stop = _failed(solver, msg, monitor)
@@ -242,20 +230,6 @@ def integrate(
         getattr(solver, "flush_samples", lambda: None)()
 
 
-def solver_options(loop: ClosedLoop) -> SolverOptions:
-    o = loop.opts
-    return {
-        "cls": solver_class(o.method),
-        "method": o.method,
-        "rtol": o.rtol,
-        "atol": o.atol,
-        "max_step": o.max_step,
-        "max_steps": o.max_steps,
-        "budget": [np.inf if o.max_steps is None else o.max_steps],
-        "t_final": o.t_final,
-    }
-
-
 def run_continuous(
     loop: ClosedLoop, report: Callable[[float], None] | None
 ) -> tuple[Stop | None, np.ndarray]:
@@ -263,7 +237,6 @@ def run_continuous(
     (stop or None, final state)."""
     o = loop.opts
     x = loop.initial_state()
-    opts = solver_options(loop)
     events = loop.events()
     rhs = loop.continuous_rhs()
     grid = o.grid
@@ -277,7 +250,7 @@ def run_continuous(
         loop.record(ta, x)
         rows = loop.records.reserve(inner.size)  # the samples go straight into the records
         stop, _, x, step, k = integrate(
-            rhs, ta, x, tb, inner, rows, events, opts, step, report, loop.monitor
+            rhs, ta, x, tb, inner, rows, events, o, step, report, loop.monitor
         )
         loop.records.commit(inner[:k], loop.seg)
         if stop is not None:

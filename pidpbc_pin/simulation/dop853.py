@@ -262,24 +262,18 @@ def _coefficients(F, K, h, y_old, y):  # pragma: no cover - compiled
 
 
 @compile_function
-def _value(F, y_old, x, i):  # pragma: no cover - compiled
-    """Component i of the interpolant at theta = x (the nested form of the docstring)."""
-    x1 = 1.0 - x
-    acc = F[6, i]
-    for r in range(5, -1, -1):
-        acc = F[r, i] + (x1 if r % 2 == 0 else x) * acc
-    return y_old[i] + x * acc
-
-
-@compile_function
 def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
-    """The interpolant at the times ts, as an (n, len(ts)) array."""
+    """The interpolant at the times ts (the nested form of the docstring), as (len(ts), n)."""
     n = y_old.shape[0]
-    out = np.empty((n, ts.shape[0]))
+    out = np.empty((ts.shape[0], n))
     for k in range(ts.shape[0]):
         x = (ts[k] - t_old) / h
+        x1 = 1.0 - x
         for i in range(n):
-            out[i, k] = _value(F, y_old, x, i)
+            acc = F[6, i]
+            for r in range(5, -1, -1):
+                acc = F[r, i] + (x1 if r % 2 == 0 else x) * acc
+            out[k, i] = y_old[i] + x * acc
     return out
 
 
@@ -296,15 +290,11 @@ def _stage_rows(P, S, s):  # pragma: no cover - compiled
 @compile_function
 def _fill_steps(P, S, t_out, out):  # pragma: no cover - compiled
     """out[k:k_end] <- the interpolant of block b at t_out[k:k_end], for every block."""
-    n = P.shape[2]
-    F = np.empty((7, n))
+    F = np.empty((7, P.shape[2]))
     for b in range(P.shape[0]):
-        h, t_old = S[b, 0], S[b, 1]
+        h, t_old, k, k_end = S[b, 0], S[b, 1], int(S[b, 2]), int(S[b, 3])
         _coefficients(F, P[b], h, P[b, 16], P[b, 17])
-        for k in range(int(S[b, 2]), int(S[b, 3])):
-            x = (t_out[k] - t_old) / h
-            for i in range(n):
-                out[k, i] = _value(F, P[b, 16], x, i)
+        out[k:k_end] = _dense_values(F, P[b, 16], t_old, h, t_out[k:k_end])
 
 
 # ------------------------------------------------------------------ the solver
@@ -325,7 +315,7 @@ class Dop853Interpolant:
         if self.h == 0:  # a step of length 0: the state itself
             vals = np.repeat(self.y_old[:, None], times.size, axis=1)
         else:
-            vals = _dense_values(self.F, self.y_old, self.t_old, self.h, times)
+            vals = _dense_values(self.F, self.y_old, self.t_old, self.h, times).T
         return vals[:, 0] if ts.ndim == 0 else vals
 
 
@@ -372,8 +362,12 @@ class Dop853:
             raise ValueError("`atol` must be non-negative.")
         self.status = "running"
         self.nfev, self.njev, self.nlu = 0, 0, 0
-        self.fun, self.f = self._as_array_field(fun, self.t, y)
+        self.fun, self.f = fun, fun(self.t, y.copy())
         self.nfev += 1
+        if not (type(self.f) is np.ndarray and self.f.dtype == y.dtype and self.f.shape == y.shape):
+            # a list, or a scalar where n = 1: made an array (raises here where it cannot be)
+            self.f = np.array(np.broadcast_to(np.asarray(self.f, dtype=float), y.shape))
+            self.fun = lambda t, x: np.array(np.broadcast_to(np.asarray(fun(t, x), float), y.shape))
         self.K = np.zeros((16, n))  # the stages of the last step (rows as in the tableau)
         self.f_new = self.f  # f at the end of the last step
         if first_step is None:
@@ -391,20 +385,6 @@ class Dop853:
         self._out: np.ndarray | None = None
         self._source: np.ndarray | None = None  # the times of sample_later, as floats
         self._times: list[float] = []
-
-    def _as_array_field(self, fun: Callable[..., Any], t0: float, y: np.ndarray) -> Any:
-        """(``fun`` itself where it returns float64 arrays of y's shape, else a wrapper that
-        makes them (a list, a scalar where n = 1); f(t0, y0)): one evaluation."""
-        f0 = fun(t0, y.copy())
-        if type(f0) is np.ndarray and f0.dtype == np.float64 and f0.shape == y.shape:
-            return fun, f0
-        shape = y.shape
-
-        def as_array(t: float, x: np.ndarray) -> np.ndarray:
-            return np.array(np.broadcast_to(np.asarray(fun(t, x), dtype=float), shape))
-
-        # raises here, where the shape cannot be made
-        return as_array, np.array(np.broadcast_to(np.asarray(f0, dtype=float), shape))
 
     def _initial_step(self) -> float:
         """HNW I, Sec. II.4: h0 = 0.01 |y0| / |f0| (RMS norms scaled by atol + rtol |y0|),

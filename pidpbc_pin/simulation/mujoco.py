@@ -693,17 +693,14 @@ def simulate_mujoco(
     Returns:
         The :class:`~pidpbc_pin.simulation.Trajectory` (``engine == "mujoco"``).
     """
-    if isinstance(substeps, (bool, np.bool_)) or not (
-        isinstance(substeps, (int, np.integer)) and substeps >= 1
-    ):
-        raise ConfigurationError(f"substeps must be an integer >= 1, got {substeps!r}")
+    substeps = validation.samples(substeps, "substeps")
     if given(options, "max_step") or given(options, "control_period") or "engine" in options:
         raise ConfigurationError(
             "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
             " (and takes control_period as its own argument, not in a Feedback)"
         )
     T = validation.positive("control_period", control_period, unit="[s]")
-    kw = set_field(set_field(options, "control_period", T), "max_step", T / int(substeps))
+    kw = set_field(set_field(options, "control_period", T), "max_step", T / substeps)
     return simulate(ctrl, q0, v0, t_final, setpoints, engine="mujoco", **kw)
 
 

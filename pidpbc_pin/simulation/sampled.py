@@ -159,7 +159,6 @@ class _FixedStep:
         o = loop.opts
         self.loop, self.report = loop, report
         self.h = min(o.period, o.max_step, MAX_FIXED_STEP)
-        self.budget = np.inf if o.max_steps is None else o.max_steps
         n, rhs = loop.n, loop.rhs
 
         def field(t: float, x: FloatArray, q: FloatArray, w: FloatArray, out: FloatArray) -> None:
@@ -238,9 +237,9 @@ class _FixedStep:
         h = (t1 - t0) / n_steps
         k_out = 0
         for j in range(n_steps):
-            if self.budget <= 0:
+            if self.loop.monitor.steps_left <= 0:
                 return budget_spent(self.loop.opts.max_steps, t0 + j * h, x), x
-            self.budget -= 1
+            self.loop.monitor.steps_left -= 1
             ta = t0 + j * h
             tb = t1 if j == n_steps - 1 else t0 + (j + 1) * h
             xb, big = self.step(ta, x, tb - ta)
@@ -283,18 +282,14 @@ def march(
         tick_set = set(ticks)
         edges = sorted({ta, *ticks})
         ends = [*edges[1:], tb]
-        k_ends = np.searchsorted(inner, ends, side="left").tolist()
-        k0 = 0
+        k_lo = np.searchsorted(inner, edges, side="right").tolist()
+        k_hi = np.searchsorted(inner, ends, side="left").tolist()
         for j, te in enumerate(edges):
             if te in tick_set:
                 tick(te, x)
             if j == 0 or te in grid_set:
                 record(te, x)
-            k1 = k_ends[j]
-            while k0 < k1 and inner[k0] <= te:
-                k0 += 1
-            stop, x = integrate(te, x, ends[j], inner[k0:k1])
-            k0 = k1
+            stop, x = integrate(te, x, ends[j], inner[k_lo[j] : k_hi[j]])
             if stop is not None:
                 return stop, x
         record(tb, x)
