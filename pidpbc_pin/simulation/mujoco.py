@@ -48,15 +48,14 @@ MuJoCo is an optional dependency: ``pip install pidpbc_pin[mujoco]``. Importing
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import re
 import time
-import types
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -82,7 +81,7 @@ from .protocol import Controller
 from .sampled import _Ticker, march
 from .trajectory import Trajectory
 
-# MuJoCo is imported by the first run on it (_import_mujoco says how to install it)
+# MuJoCo is imported by the first plant built (MujocoPlant says how to install it)
 if TYPE_CHECKING:
     import mujoco
 else:
@@ -98,25 +97,7 @@ _COMPILER = (
 )
 
 
-def _import_mujoco() -> types.ModuleType:
-    try:
-        import mujoco
-    except ImportError as exc:
-        raise SimulationError(
-            "the MuJoCo engine needs the mujoco package, which is not installed: "
-            "pip install pidpbc_pin[mujoco]"
-        ) from exc
-    return mujoco
-
-
 # ---------------------------------------------------------------------------- URDF -> MJCF
-@dataclass(frozen=True)
-class _Prepared:
-    xml: str
-    adjusted: tuple[tuple[str, float, float], ...]  # (link, added mass, added moment)
-    dropped: tuple[tuple[str, str, str], ...]  # (link, mesh file name, why)
-
-
 def _child(parent: ET.Element, tag: str, **defaults: str) -> ET.Element:
     """The first ``tag`` child of ``parent``, made (with the attributes ``defaults``) if none."""
     found = parent.find(tag)
@@ -176,9 +157,12 @@ def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tu
     return dropped
 
 
-def _prepare_urdf(robot: Robot, min_mass: float, min_inertia: float, limits: bool) -> _Prepared:
+def _prepare_urdf(
+    robot: Robot, min_mass: float, min_inertia: float, limits: bool
+) -> tuple[str, list[tuple[str, float, float]], list[tuple[str, str, str]]]:
     """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
-    (and without joint ranges unless ``limits``)."""
+    (and without joint ranges unless ``limits``); the links whose inertial was raised, as
+    (link, added mass, added moment), and the meshes left out, as (link, file name, why)."""
     xml = robot.model_xml
     if xml is None:
         raise URDFError(
@@ -208,18 +192,7 @@ def _prepare_urdf(robot: Robot, min_mass: float, min_inertia: float, limits: boo
             lim.attrib.pop("upper", None)
     block = ET.fromstring(f"<mujoco>{_COMPILER}</mujoco>")
     root.insert(0, block)
-    return _Prepared(ET.tostring(root, encoding="unicode"), tuple(adjusted), tuple(dropped))
-
-
-def _compile(mujoco: types.ModuleType, prepared: _Prepared, source: str | None) -> mujoco.MjModel:
-    try:
-        return mujoco.MjModel.from_xml_string(prepared.xml)
-    except ValueError as exc:
-        msg = " ".join(str(exc).split())
-        found = re.search(r"Element name '([^']*)'", msg)
-        raise URDFError(
-            f"MuJoCo rejected the URDF: {msg}", source, link=found.group(1) if found else None
-        ) from exc
+    return ET.tostring(root, encoding="unicode"), adjusted, dropped
 
 
 # ---------------------------------------------------------------------------- the plant
@@ -259,29 +232,39 @@ class MujocoPlant:
         damping: bool = True,
         friction: bool = True,
     ) -> None:
-        mujoco = _import_mujoco()
-        #: the mujoco module (imported when the plant is built)
-        self.mj = mujoco
+        try:  # the mujoco module, imported when the first plant is built
+            self.mj = mujoco = importlib.import_module("mujoco")
+        except ImportError as exc:
+            raise SimulationError(
+                "the MuJoCo engine needs the mujoco package, which is not installed: "
+                "pip install pidpbc_pin[mujoco]"
+            ) from exc
         integrators = ("RK4", "Euler", "implicit", "implicitfast")
         if integrator not in integrators:
             raise ConfigurationError(
                 f"integrator must be one of {', '.join(integrators)}, got {integrator!r}"
             )
         timestep = validation.positive("timestep", timestep, unit="[s]")
-        validation.positive("min_mass", min_mass, unit="[kg]")
-        validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
+        min_mass = validation.positive("min_mass", min_mass, unit="[kg]")
+        min_inertia = validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
         self.robot = robot
-        prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia), joint_limits)
-        for link, fname, why in prepared.dropped:
+        xml, adjusted, dropped = _prepare_urdf(robot, min_mass, min_inertia, joint_limits)
+        for link, fname, why in dropped:
             warnings.warn(
                 f"link {link!r}: mesh {fname!r} {why}; its geometry is left out of the MuJoCo "
                 "model (the dynamics do not depend on it)",
                 MeshWarning,
                 stacklevel=2,
             )
-        self.adjusted_links = prepared.adjusted
-        self.dropped_meshes = tuple((link, fname) for link, fname, _ in prepared.dropped)
-        self.model = m = _compile(mujoco, prepared, getattr(robot, "source", None))
+        self.adjusted_links = tuple(adjusted)
+        self.dropped_meshes = tuple((link, fname) for link, fname, _ in dropped)
+        try:
+            self.model = m = mujoco.MjModel.from_xml_string(xml)
+        except ValueError as exc:
+            msg = " ".join(str(exc).split())
+            found = re.search(r"Element name '([^']*)'", msg)
+            link = found.group(1) if found else None
+            raise URDFError(f"MuJoCo rejected the URDF: {msg}", robot.source, link=link) from exc
         self._map_joints()
         m.opt.timestep = timestep
         m.opt.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator.upper())
@@ -470,8 +453,9 @@ class _MujocoRun:
         self.applied = np.zeros(loop.m)
         self.scratch = plant.mj.MjData(plant.model)  # where a sample inside a step is made
 
-    def apply(self) -> None:
-        """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
+    def tick(self, t: float, x: FloatArray) -> None:
+        """The engine's tick, then qfrc_applied = sat(held tau) (+ a constant disturbance)."""
+        self.ticker.tick(t, x)
         loop, plant = self.loop, self.plant
         tau = loop.plant.saturate(loop.held_tau)
         self.applied = tau if self.d_const is None else tau + self.d_const
@@ -554,10 +538,6 @@ class _MujocoRun:
         self.loop.record(t, x)
         self.qdd.append(d.qacc[plant.dof_index].copy())
 
-    def tick(self, t: float, x: FloatArray) -> None:
-        self.ticker.tick(t, x)
-        self.apply()
-
     def run(self) -> Stop | None:
         """Every segment, on the schedule of the Pinocchio engine's sampled-data mode
         (:func:`~pidpbc_pin.simulation.sampled.march`); the engine's ``Stop`` or None."""
@@ -631,13 +611,7 @@ def run_mujoco(o: Options) -> Trajectory:
     if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
         if not loop.records.t or stop.t > loop.records.t[-1]:
             run.record(stop.t, stop.x)
-    return _result(loop, run, status, message, wall)
-
-
-def _result(
-    loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float
-) -> Trajectory:
-    """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
+    # the engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev
     traj = assemble(loop, status, message, wall)
     qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
     deferred = traj.__dict__["_deferred"]  # the signals stay deferred; qdd is MuJoCo's
