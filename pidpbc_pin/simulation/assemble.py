@@ -29,10 +29,14 @@ class _Signals:
     """
 
     def __init__(self, loop: ClosedLoop) -> None:
-        rec = loop.recorded()
-        self.loop, self.N = loop, rec["t"].shape[0]
-        self.t, self.q, self.v, self.xi = rec["t"], rec["q"], rec["v"], rec["xi"]
-        self.seg, self.aux, self.held, self.w = rec["seg"], rec["aux"], rec["tau"], rec["w"]
+        # the records: states in the loop's layout (x = (q, v, xi, aux, w)), held xi and tau
+        self.t, X, self.seg, xi_held, tau = loop.records.arrays()
+        self.loop, self.N, n = loop, self.t.shape[0], loop.n
+        self.q, self.v = X[:, :n].copy(), X[:, n : 2 * n].copy()
+        self.xi = (xi_held if loop.sampled else X[:, loop.i_xi : loop.i_aux]).copy()
+        self.aux = X[:, loop.i_aux : loop.i_w].copy() if loop.n_aux else None
+        self.w = X[:, loop.i_w].copy() if loop.opts.record_dissipation else None
+        self.held = tau.copy() if loop.sampled else None
         self._values: dict[str, FloatArray | None] = {}
 
     @functools.cached_property

@@ -22,12 +22,12 @@ import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypedDict, cast
+from typing import Any, cast
 
 import numpy as np
 
 from ..errors import GainError, PidPbcError, SimulationError
-from ..protocols import FloatArray, IntArray
+from ..protocols import FloatArray
 from ..robot import Robot
 from .options import Options, fmt
 from .plant import Plant
@@ -46,19 +46,6 @@ _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArr
 #: ``rhs(t, x) -> dx/dt`` and an event ``g(t, x)``
 _Rhs = Callable[[float, FloatArray], FloatArray]
 _Event = Callable[[float, FloatArray], float]
-
-
-class Recorded(TypedDict):
-    """The arrays of :meth:`ClosedLoop.recorded`."""
-
-    t: FloatArray
-    q: FloatArray
-    v: FloatArray
-    xi: FloatArray
-    seg: IntArray
-    aux: FloatArray | None
-    w: FloatArray | None
-    tau: FloatArray | None
 
 
 __all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "budget_spent", "finite", "law_failure"]
@@ -426,23 +413,6 @@ class ClosedLoop:
         """Keep the sample (t, x): the state, the segment and (sampled data) the held xi, tau."""
         held = np.concatenate([self.held_xi, self.held_tau]) if self.sampled else None
         self.records.append(t, x, self.seg, held)
-
-    def recorded(self) -> Recorded:
-        """The records as arrays: t (N,), q, v (N, n), xi (N, k), seg (N,), aux (N, n_aux)
-        or ``None``, w (N,) or ``None``, held tau (N, m) or ``None``; contiguous copies."""
-        t, X, seg, xi_held, tau = self.records.arrays()
-        n = self.n
-        xi = xi_held if self.sampled else X[:, self.i_xi : self.i_aux]
-        return {
-            "t": t.copy(),
-            "q": X[:, :n].copy(),
-            "v": X[:, n : 2 * n].copy(),
-            "xi": xi.copy(),
-            "seg": seg.copy(),
-            "aux": X[:, self.i_aux : self.i_w].copy() if self.n_aux else None,
-            "w": X[:, self.i_w].copy() if self.opts.record_dissipation else None,
-            "tau": tau.copy() if self.sampled else None,
-        }
 
 
 def _law(c: Controller) -> _Law:

@@ -421,17 +421,13 @@ class Dop853:
         d, t_bound = self.direction, self.t_bound
         rtol, atol = self.rtol, self.atol
         min_step = 10 * abs(math.nextafter(t, d * math.inf) - t)
-        h_abs = min(self.h_abs, self.max_step)
-        if h_abs < min_step:
-            h_abs = min_step
+        h_abs = max(min(self.h_abs, self.max_step), min_step)
         rejected = False
         while True:
             if h_abs < min_step:
                 self.status = "failed"
                 return TOO_SMALL_STEP
-            t_new = t + h_abs * d
-            if d * (t_new - t_bound) > 0:
-                t_new = t_bound
+            t_new = min(t + h_abs, t_bound) if d > 0 else max(t - h_abs, t_bound)
             h = t_new - t
             h_abs = abs(h)
             g = self.f

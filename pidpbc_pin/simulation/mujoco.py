@@ -91,6 +91,7 @@ __all__ = ["MeshWarning", "MujocoPlant", "run_mujoco", "simulate_mujoco"]
 
 #: Mesh formats MuJoCo decodes.
 _MESH_FORMATS = (".stl", ".obj", ".msh")
+_UNREAD = f"not found or not a format MuJoCo reads ({', '.join(_MESH_FORMATS)})"
 _COMPILER = (
     '<compiler angle="radian" discardvisual="false" fusestatic="false" '
     'inertiafromgeom="false" strippath="false" balanceinertia="false"/>'
@@ -147,11 +148,7 @@ def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tu
                 if path is not None and os.path.splitext(path)[1].lower() in _MESH_FORMATS:
                     mesh.set("filename", path)
                     continue
-                why = (
-                    f"refused: {refused}"
-                    if refused
-                    else "not found or not a format MuJoCo reads (" + ", ".join(_MESH_FORMATS) + ")"
-                )
+                why = f"refused: {refused}" if refused else _UNREAD
                 link.remove(elem)
                 dropped.append((link.get("name", "?"), fname, why))
     return dropped
@@ -263,8 +260,8 @@ class MujocoPlant:
         except ValueError as exc:
             msg = " ".join(str(exc).split())
             found = re.search(r"Element name '([^']*)'", msg)
-            link = found.group(1) if found else None
-            raise URDFError(f"MuJoCo rejected the URDF: {msg}", robot.source, link=link) from exc
+            bad = found.group(1) if found else None
+            raise URDFError(f"MuJoCo rejected the URDF: {msg}", robot.source, link=bad) from exc
         self._map_joints()
         m.opt.timestep = timestep
         m.opt.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator.upper())

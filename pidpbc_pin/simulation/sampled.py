@@ -57,18 +57,18 @@ class _Ticker:
         self.loop = loop
         o = loop.opts
         self.T = o.period
-        self.noise = o.noise_std
-        self.rng = None if self.noise is None else np.random.default_rng(o.seed)
+        self.noise = np.zeros(2 * loop.n) if o.noise_std is None else o.noise_std
+        self.rng = None if o.noise_std is None else np.random.default_rng(o.seed)
         self.stepper: _FixedStep | None = None  # told the held torque at each tick
 
     def measure(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(q, v) at the tick, fresh arrays: the state plus one Gaussian sample of noise a
+        coordinate (std ``noise_std``) when asked."""
         n = self.loop.n
         q, v = x[:n].copy(), x[n : 2 * n].copy()
         if self.rng is not None:
-            assert self.noise is not None
             e = self.rng.normal(0.0, 1.0, 2 * n) * self.noise
-            q += e[:n]
-            v += e[n:]
+            q, v = q + e[:n], v + e[n:]
         return q, v
 
     def update(self, c: Controller, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
