@@ -206,14 +206,14 @@ def _join(N: int, pieces: list[tuple[slice, np.ndarray]], tail: tuple[int, ...])
 
 
 def _limit_reports(loop: ClosedLoop, sig: _Signals) -> dict[str, Any]:
+    """The torque saturation (at the ticks with sampled data, else at the samples) and the
+    velocity limit reports of the run, or None where there are no limits."""
     plant = loop.plant
     out: dict[str, Any] = {"torque_saturation": None, "velocity_limit": None}
     if plant.limits is not None:
-        if loop.sampled:
-            ticks = np.array(loop.ticks).reshape(len(loop.ticks), loop.m)
-            out["torque_saturation"] = limit_report(ticks, plant.limits, "ticks")
-        else:
-            out["torque_saturation"] = limit_report(sig.commanded, plant.limits, "samples")
+        ticks = np.array(loop.ticks).reshape(-1, loop.m)
+        seen, where = (ticks, "ticks") if loop.sampled else (sig.commanded, "samples")
+        out["torque_saturation"] = limit_report(seen, plant.limits, where)
     vel = np.asarray(getattr(plant.robot, "velocity_limits", np.full(loop.n, np.inf)))
     if np.any(np.isfinite(vel)):
         out["velocity_limit"] = limit_report(sig.v, vel, "samples")

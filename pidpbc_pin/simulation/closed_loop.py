@@ -226,6 +226,10 @@ class ClosedLoop:
         self.memory: Any = None
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
         self.fused = self._fused_applies()
+        # the fused field of the controller in force (its model_field), where fused
+        self.field: Any = (
+            cast("SupportsModelField", self.ctrl).model_field() if self.fused else None
+        )
         # the stop condition: the controller's stop margin, relative to its initial value
         margin = getattr(ctrl, "stop_margin", None)
         self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
@@ -292,12 +296,13 @@ class ClosedLoop:
         old, new = self.ctrl, self.opts.controllers[seg]
         jump = cast("SupportsSetpoints", old).state_jump
         xi = np.asarray(jump(cast("SupportsSetpoints", new), self.xi_of(x).copy()), dtype=float)
-        xi = xi.reshape(-1)
         if self.sampled:
-            self.held_xi = xi
+            self.held_xi = xi.reshape(-1)
         else:
-            x[self.i_xi : self.i_aux] = xi
+            x[self.i_xi : self.i_aux] = xi.reshape(-1)
         self.ctrl, self.seg = new, seg
+        if self.fused:
+            self.field = cast("SupportsModelField", new).model_field()
 
     # ------------------------------------------------------------------ vector field
     def continuous_rhs(self) -> _Rhs:
@@ -340,16 +345,10 @@ class ClosedLoop:
         solver's dense output evaluates its extra stages of many steps with it.
         """
         monitor, loop, general = self.monitor, self, self.rhs
-        cur: list[Any] = [None, None]  # (controller, its field): a cell of mixed slots
-
-        def field() -> Any:
-            if loop.ctrl is not cur[0]:
-                cur[0], cur[1] = loop.ctrl, cast("SupportsModelField", loop.ctrl).model_field()
-            return cur[1]
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
             try:
-                out, ok = field()(x)
+                out, ok = loop.field(x)
             except (PidPbcError, np.linalg.LinAlgError):
                 ok = False
             if ok:
@@ -358,7 +357,7 @@ class ClosedLoop:
             return general(t, x)  # names the cause, counted there
 
         def many(ts: np.ndarray, X: np.ndarray) -> np.ndarray:
-            batch = getattr(field(), "many", None)
+            batch = getattr(loop.field, "many", None)
             out, ok = np.empty_like(X), np.zeros(len(X), dtype=bool)
             if batch is not None:
                 with contextlib.suppress(PidPbcError, np.linalg.LinAlgError):

@@ -286,26 +286,22 @@ class MujocoPlant:
         self.reset(np.zeros(robot.n))
 
     def _map_joints(self) -> None:
+        """:attr:`qpos_index`, :attr:`dof_index` of the robot's coordinates in the model."""
         mj, m, robot = self.mj, self.model, self.robot
-        qadr, dadr = [], []
-        for name in robot.coordinate_names:
-            jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
+        ids = [mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name) for name in robot.coordinate_names]
+        for name, jid in zip(robot.coordinate_names, ids, strict=True):
             if jid < 0:
                 raise URDFError(
-                    f"joint {name!r} is missing from the MuJoCo model",
-                    getattr(robot, "source", None),
-                    joint=name,
+                    f"joint {name!r} is missing from the MuJoCo model", robot.source, joint=name
                 )
-            qadr.append(int(m.jnt_qposadr[jid]))
-            dadr.append(int(m.jnt_dofadr[jid]))
         if m.nq != robot.n or m.nv != robot.n:
             raise URDFError(
                 f"the MuJoCo model has nq = {m.nq}, nv = {m.nv}; the robot has n = {robot.n} "
                 f"one-DOF joints {robot.coordinate_names}",
-                getattr(robot, "source", None),
+                robot.source,
             )
-        self.qpos_index = np.array(qadr, dtype=np.intp)
-        self.dof_index = np.array(dadr, dtype=np.intp)
+        self.qpos_index = np.array(m.jnt_qposadr[ids], dtype=np.intp)
+        self.dof_index = np.array(m.jnt_dofadr[ids], dtype=np.intp)
 
     def __repr__(self) -> str:
         return (

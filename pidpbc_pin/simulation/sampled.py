@@ -180,7 +180,6 @@ class _FixedStep:
                 out[:] = aba(model, data, q, v, force)
 
             self.fast = rk4_step(n, np.concatenate([inv, n + inv]), fast)
-        self._last: tuple[FloatArray, float] | None = None  # (x, event value) of the last step
         self.hold(loop.held_tau)
 
     def hold(self, tau: FloatArray) -> None:
@@ -204,16 +203,11 @@ class _FixedStep:
             # a non-finite step: redo it on the general vector field, which names the cause
         return self.general(t, x, h)
 
-    def _event(
-        self, ta: float, xa: FloatArray, tb: float, xb: FloatArray, big: float
-    ) -> Stop | None:
+    def _event(self, ta: float, xa: FloatArray, tb: float, big: float) -> Stop | None:
         """The crossing of the divergence bound max |x[:2n]| = max_state_norm in the step."""
         loop = self.loop
-        last = self._last
-        ga = last[1] if last is not None and last[0] is xa else loop.norm_event(ta, xa)
         gb = loop.opts.max_state_norm - big
-        self._last = (xb, gb)
-        if not (ga > 0 and gb <= 0):
+        if gb > 0 or not loop.norm_event(ta, xa) > 0:
             return None
         from scipy.optimize import brentq
 
@@ -222,12 +216,6 @@ class _FixedStep:
 
         root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=_RTOL))
         return Stop("diverged", root, self.step(ta, xa, root - ta)[0], "")
-
-    def _failed(self, ta: float, xa: FloatArray) -> Stop:
-        mon = self.loop.monitor
-        bad_x = mon.bad_x if mon.bad_x is not None else xa
-        what = mon.bad_what or "the integrated state"
-        return Stop(mon.bad_status, mon.bad_t, bad_x, what, ta, xa.copy())
 
     def integrate(
         self, t0: float, x: FloatArray, t1: float, t_out: FloatArray
@@ -243,9 +231,12 @@ class _FixedStep:
             ta = t0 + j * h
             tb = t1 if j == n_steps - 1 else t0 + (j + 1) * h
             xb, big = self.step(ta, x, tb - ta)
-            if not finite(xb):
-                return self._failed(ta, x), x
-            stop = self._event(ta, x, tb, xb, big)
+            if not finite(xb):  # the cause named by the general vector field, else the state
+                mon = self.loop.monitor
+                bad = x if mon.bad_x is None else mon.bad_x
+                what = mon.bad_what or "the integrated state"
+                return Stop(mon.bad_status, mon.bad_t, bad, what, ta, x.copy()), x
+            stop = self._event(ta, x, tb, big)
             t_hi = tb if stop is None else stop.t
             while k_out < t_out.size and t_out[k_out] <= t_hi:
                 ts = float(t_out[k_out])
