@@ -123,9 +123,7 @@ def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypa
     the end: the rows of dense_output() (to 1e-13), the same nfev as a lockstep solver
     sampled by dense_output(), nothing written for a step without samples; with a field
     that has ``many``, the extra stages of the steps held made together at each flush."""
-    from pidpbc_pin.simulation import dop853
-
-    monkeypatch.setattr(dop853._Pending, "CAPACITY", 16)  # several flushes on the way
+    monkeypatch.setattr(Dop853, "CAPACITY", 16)  # several flushes on the way
     sizes: list[int] = []
     fun = _with_many(_linear(n), sizes) if together else _linear(n)
     kw = {"rtol": 1e-9, "atol": 1e-11}
@@ -146,7 +144,7 @@ def test_sample_later_writes_the_dense_output_at_the_flush(n, together, monkeypa
         assert b.sample_later(t_out, k, b.t, got) == k_end
         assert a.nfev == b.nfev and a.t == b.t
         k, steps = k_end, steps + 1
-    assert steps_held > 2 * type(b._pending).CAPACITY  # several flushes on the way
+    assert steps_held > 2 * b.CAPACITY  # several flushes on the way
     assert k == t_out.size
     assert np.isnan(got[-1]).all()  # the last steps wait for the flush
     b.flush_samples()
@@ -216,9 +214,9 @@ def _captured_segments(monkeypatch, ctrl, with_reference=True, **kw):
                 np.array(x0),
                 method="DOP853",
                 t_eval=t_out,
-                rtol=opts["rtol"],
-                atol=opts["atol"],
-                max_step=opts["max_step"],
+                rtol=opts.rtol,
+                atol=opts.atol,
+                max_step=opts.max_step,
                 first_step=None if first_step is None else min(first_step, t1 - t0),
             )  # the step size of the previous segment carried over, as integrate does
         res = original(fun, t0, x0, t1, t_out, out, events, opts, first_step, *rest)
@@ -293,12 +291,11 @@ def test_a_run_out_of_steps_keeps_the_samples_of_its_held_steps(incline):
 
 
 def test_records_grow_and_keep_their_rows_in_order():
-    """append / reserve + commit beyond the first capacity: every row kept, in order."""
-    r = Records()
-    r.start(dim=3, k=2, m=1, sampled=False, capacity=4)
+    """append / reserve + commit: every row kept, in order."""
+    r = Records(dim=3, k=2, m=1, sampled=False)
     rng = np.random.default_rng(0)
     states, times = [], []
-    for j in range(6):  # beyond the capacity of 4
+    for j in range(6):
         x = rng.normal(size=5)  # longer than dim: the first 3 entries are kept
         r.append(0.1 * j, x, seg=0)
         states.append(x[:3])
@@ -322,11 +319,10 @@ def test_records_grow_and_keep_their_rows_in_order():
 
 
 def test_records_of_sampled_data_keep_the_held_state_and_torque():
-    r = Records()
+    r = Records(dim=4, k=2, m=1, sampled=True)
     assert r.t == [] and r.size == 0
-    r.start(dim=4, k=2, m=1, sampled=True, capacity=1)
     for j in range(5):
-        r.append(float(j), np.full(4, j), seg=j // 3, xi=np.array([j, -j]), tau=np.array([2 * j]))
+        r.append(float(j), np.full(4, j), seg=j // 3, held=np.array([j, -j, 2 * j]))
     t, X, seg, xi, tau = r.arrays()
     np.testing.assert_array_equal(t, np.arange(5.0))
     np.testing.assert_array_equal(X[:, 0], np.arange(5.0))

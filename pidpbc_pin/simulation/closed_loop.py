@@ -18,15 +18,16 @@ static form, so that the recorded H_d needs no quadrature per sample) and
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypedDict, cast
+from typing import Any, cast
 
 import numpy as np
 
 from ..errors import GainError, PidPbcError, SimulationError
-from ..protocols import FloatArray, IntArray
+from ..protocols import FloatArray
 from ..robot import Robot
 from .options import Options, fmt
 from .plant import Plant
@@ -45,19 +46,6 @@ _Law = Callable[[FloatArray, FloatArray, FloatArray], tuple[FloatArray, FloatArr
 #: ``rhs(t, x) -> dx/dt`` and an event ``g(t, x)``
 _Rhs = Callable[[float, FloatArray], FloatArray]
 _Event = Callable[[float, FloatArray], float]
-
-
-class Recorded(TypedDict):
-    """The arrays of :meth:`ClosedLoop.recorded`."""
-
-    t: FloatArray
-    q: FloatArray
-    v: FloatArray
-    xi: FloatArray
-    seg: IntArray
-    aux: FloatArray | None
-    w: FloatArray | None
-    tau: FloatArray | None
 
 
 __all__ = ["ClosedLoop", "Monitor", "NonFinite", "Stop", "budget_spent", "finite", "law_failure"]
@@ -107,6 +95,8 @@ class Monitor:
     bad_status: str = "nan"
     #: the status of a run stopped by the controller's margin (its ``stop_status``)
     stop_status: str = "singular_gain"
+    #: the integration steps the run may still take (its ``max_steps``)
+    steps_left: float = math.inf
 
     def flag(self, t: float, x: np.ndarray, what: str, status: str = "nan") -> None:
         self.bad_nfev, self.bad_t, self.bad_x = self.nfev, t, np.array(x, dtype=float)
@@ -142,9 +132,7 @@ def law_failure(exc: Exception) -> tuple[str, str]:
     """(what failed, status) of a controller that raised: ``"singular_gain"`` for a
     :class:`~pidpbc_pin.errors.GainError`, the error's own ``run_status`` where it names one
     (an IDA-PBC state outside its solved interval: ``"left_domain"``), else ``"nan"``."""
-    if isinstance(exc, GainError):
-        return f"the control law ({exc})", "singular_gain"
-    status = getattr(exc, "run_status", None)
+    status = "singular_gain" if isinstance(exc, GainError) else getattr(exc, "run_status", None)
     if isinstance(status, str) and status in STATUSES:
         return f"the control law ({exc})", status
     return f"the controller's torque ({exc})", "nan"
@@ -165,33 +153,21 @@ class Records:
     Row j holds the time ``t[j]`` [s], the state ``x[j]`` in the layout of
     :class:`ClosedLoop` (dim entries: q, v, xi of the continuous loop, aux, w), the segment
     ``seg[j]`` and, with sampled data, the held controller state ``xi[j]`` (k) and torque
-    ``tau[j]`` (m). The layout is the loop's at the first sample (:meth:`start`; an engine
-    may change it after building the loop); :meth:`reserve` gives the integrator rows to
-    write samples into directly, :meth:`commit` keeps those it wrote.
+    ``tau[j]`` (m). :meth:`reserve` gives the integrator rows to write samples into
+    directly, :meth:`commit` keeps those it wrote.
     """
 
-    def __init__(self) -> None:
-        self.start(0, 0, 0, False)
-
-    def start(self, dim: int, k: int, m: int, sampled: bool, capacity: int = 0) -> None:
-        """No rows yet, of a ``dim``-state (xi and tau when sampled); ``capacity`` is a hint."""
+    def __init__(self, dim: int, k: int, m: int, sampled: bool) -> None:
         self.size, self.dim, self.k, self.m, self.sampled = 0, dim, k, m, sampled
         self._blocks: list[tuple[np.ndarray, np.ndarray, int]] = []  # (t, x rows, segment)
         self._held: list[np.ndarray] = []  # (xi, tau) of each row, sampled data
         self._open = np.empty((0, dim))  # the rows reserved last
 
-    def append(
-        self,
-        t: float,
-        x: np.ndarray,
-        seg: int,
-        xi: FloatArray | None = None,
-        tau: FloatArray | None = None,
-    ) -> None:
-        """One sample: time, state (its first dim entries), segment, held xi and tau."""
+    def append(self, t: float, x: np.ndarray, seg: int, held: FloatArray | None = None) -> None:
+        """One sample: time, state (its first dim entries), segment, held (xi, tau) (k + m)."""
         self._blocks.append((np.array([t]), np.array(x[None, : self.dim], dtype=float), seg))
         if self.sampled:
-            self._held.append(np.concatenate([cast("FloatArray", xi), cast("FloatArray", tau)]))
+            self._held.append(cast("FloatArray", held))
         self.size += 1
 
     def reserve(self, rows: int) -> np.ndarray:
@@ -213,46 +189,59 @@ class Records:
         """(t (N,), x (N, dim), seg (N,), held xi (N, k), held tau (N, m)) (xi and tau with 0
         columns for the continuous loop)."""
         blocks = self._blocks
-        t = np.concatenate([b[0] for b in blocks]) if blocks else np.empty(0)
-        X = np.concatenate([b[1] for b in blocks]) if blocks else np.empty((0, self.dim))
+        t = np.concatenate([np.empty(0), *(b[0] for b in blocks)])
+        X = np.concatenate([np.empty((0, self.dim)), *(b[1] for b in blocks)])
         seg = np.repeat([b[2] for b in blocks], [b[0].size for b in blocks]).astype(np.intp)
-        held = np.array(self._held).reshape(len(self._held), self.k + self.m)
-        if not self.sampled:
-            held = np.empty((len(t), 0))
+        held = np.array(self._held).reshape(len(t), self.k + self.m if self.sampled else 0)
         return t, X, seg, held[:, : self.k], held[:, self.k :]
 
 
 class ClosedLoop:
-    """Plant, controller and the bookkeeping of one run (see the module docstring)."""
+    """Plant, controller and the bookkeeping of one run (see the module docstring).
 
-    def __init__(self, opts: Options) -> None:
+    ``auxiliary=False`` integrates none of the controller's auxiliary quadratures (for an
+    engine that cannot, MuJoCo's: the diagnostics then compute them per sample)."""
+
+    def __init__(self, opts: Options, auxiliary: bool = True) -> None:
         self.opts = opts
         ctrl = opts.ctrl
-        self.n, self.m = ctrl.robot.n, ctrl.robot.m
-        n = self.n
+        self.n, self.m = n, m = ctrl.robot.n, ctrl.robot.m
         self.k = int(ctrl.state_size)
         self.sampled = opts.period > 0
         self.i_xi = 2 * n
         self.i_aux = 2 * n + (0 if self.sampled else self.k)
         # auxiliary quadratures the diagnostics need (PID-PBC: V_N(q_u) along the motion)
         states = getattr(ctrl, "auxiliary_states", None)
-        self.n_aux = int(states(self.sampled)) if callable(states) else 0
+        self.n_aux = int(states(self.sampled)) if callable(states) and auxiliary else 0
         self.i_w = self.i_aux + self.n_aux
         self.dim = self.i_w + (1 if opts.record_dissipation else 0)
         self.plant = Plant(opts.plant, opts.damping, opts.disturbance, opts.torque_limits)
-        self.monitor = Monitor()
-        self.records = Records()
+        self.monitor = Monitor(steps_left=math.inf if opts.max_steps is None else opts.max_steps)
+        self.records = Records(self.dim, self.k, m, self.sampled)
         self.ctrl = opts.controllers[0]
         self.seg = 0
         self.held_xi = opts.xi0.copy()
-        self.held_tau = np.zeros(self.m)
+        self.held_tau = np.zeros(m)
         # the sampled-data controller's memory between ticks (its own, opaque to the engine)
         self.memory: Any = None
-        self._law_of: Controller | None = None  # the controller whose call is cached in _law
-        self._law: _Law | None = None
         self.ticks: list[np.ndarray] = []  # commanded torque at each tick (sampled data)
         self.fused = self._fused_applies()
-        self._init_stop(ctrl)
+        # the fused field of the controller in force (its model_field), where fused
+        self.field: Any = (
+            cast("SupportsModelField", self.ctrl).model_field() if self.fused else None
+        )
+        # the stop condition: the controller's stop margin, relative to its initial value
+        margin = getattr(ctrl, "stop_margin", None)
+        self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
+        self.watch = opts.det_threshold > 0 and self.stop_status is not None
+        self.monitor.stop_status = self.stop_status or "singular_gain"
+        self.margin0, self.sign0, self.scale0 = math.nan, 1.0, 1.0
+        if self.stop_status is not None:
+            m0 = self.margin0 = float(
+                cast("SupportsStop", ctrl).stop_margin(opts.q0, opts.v0, opts.xi0)
+            )
+            self.sign0 = math.copysign(1.0, m0)
+            self.scale0 = abs(m0) if (math.isfinite(m0) and m0 != 0.0) else 1.0
 
     def _fused_applies(self) -> bool:
         """Whether the vector field comes from the controllers' fused ``model_field``: a
@@ -270,25 +259,16 @@ class ClosedLoop:
         return True
 
     # ------------------------------------------------------------------ stop condition
-    def _init_stop(self, ctrl: Controller) -> None:
-        opts = self.opts
-        margin = getattr(ctrl, "stop_margin", None)
-        self.stop_status = getattr(ctrl, "stop_status", None) if callable(margin) else None
-        self.watch = opts.det_threshold > 0 and self.stop_status is not None
-        self.monitor.stop_status = self.stop_status or "singular_gain"
-        self.margin0 = float("nan")
-        self.sign0, self.scale0 = 1.0, 1.0
-        if callable(margin) and self.stop_status is not None:
-            m0 = float(margin(opts.q0, opts.v0, opts.xi0))
-            self.margin0 = m0
-            self.sign0 = math.copysign(1.0, m0)
-            self.scale0 = abs(m0) if (math.isfinite(m0) and m0 != 0.0) else 1.0
+    def margin(self, q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> float:
+        """The controller's stop margin relative to its initial value, minus
+        ``det_threshold``: positive while the law is defined."""
+        value = cast("SupportsStop", self.ctrl).stop_margin(q, v, xi)
+        return self.sign0 * float(value) / self.scale0 - self.opts.det_threshold
 
     def stop_event(self, t: float, x: np.ndarray) -> float:
-        """Relative stop margin minus ``det_threshold``: positive while the law is defined."""
+        """:meth:`margin` at the state x."""
         n = self.n
-        margin = cast("SupportsStop", self.ctrl).stop_margin(x[:n], x[n : 2 * n], self.xi_of(x))
-        return self.sign0 * float(margin) / self.scale0 - self.opts.det_threshold
+        return self.margin(x[:n], x[n : 2 * n], self.xi_of(x))
 
     def norm_event(self, t: float, x: np.ndarray) -> float:
         return self.opts.max_state_norm - float(np.abs(x[: 2 * self.n]).max())
@@ -316,33 +296,15 @@ class ClosedLoop:
         old, new = self.ctrl, self.opts.controllers[seg]
         jump = cast("SupportsSetpoints", old).state_jump
         xi = np.asarray(jump(cast("SupportsSetpoints", new), self.xi_of(x).copy()), dtype=float)
-        xi = xi.reshape(-1)
         if self.sampled:
-            self.held_xi = xi
+            self.held_xi = xi.reshape(-1)
         else:
-            x[self.i_xi : self.i_aux] = xi
+            x[self.i_xi : self.i_aux] = xi.reshape(-1)
         self.ctrl, self.seg = new, seg
+        if self.fused:
+            self.field = cast("SupportsModelField", new).model_field()
 
-    # ------------------------------------------------------------------ controller
-    def control(
-        self, c: Controller, t: float, x: np.ndarray, q: np.ndarray, v: np.ndarray, xi: np.ndarray
-    ) -> tuple[FloatArray | None, FloatArray | None]:
-        """(tau, xi_dot); tau ``None``, flagged in the monitor, where the law is undefined."""
-        try:
-            if c is not self._law_of:
-                self._law_of = c
-                self._law = getattr(c, "control_unchecked", None) or c.control
-            tau, xidot = cast("_Law", self._law)(q, v, xi)
-        except (PidPbcError, np.linalg.LinAlgError) as exc:
-            self.monitor.flag(t, x, *law_failure(exc))
-            return None, None
-        if type(tau) is not np.ndarray:
-            tau = np.asarray(tau, dtype=float)
-        if not finite(tau):
-            self.monitor.flag(t, x, f"the controller's torque ({fmt(tau)})")
-            return None, None
-        return tau, xidot
-
+    # ------------------------------------------------------------------ vector field
     def continuous_rhs(self) -> _Rhs:
         """dx/dt of the continuous closed loop as a closure: :meth:`rhs` with the lookups
         done once and no checks on the way (the hot loop of a run).
@@ -351,32 +313,20 @@ class ClosedLoop:
         by :meth:`rhs`, which names the cause in the monitor: the values, the statuses and
         the messages are those of :meth:`rhs`.
         """
-        n, n2, i_aux = self.n, 2 * self.n, self.i_aux
         if self.fused:
             return self._fused_rhs()
         if self.n_aux or self.opts.record_dissipation or self.plant.limits is not None:
             return self.rhs
-        monitor, loop, general = self.monitor, self, self.rhs
-        accel = self.plant.acceleration
-        has_state = self.k > 0
-        # (controller, its control call, calls made): a cell of mixed slots
-        law: list[Any] = [None, None, 0]
+        n, n2, i_aux, has_state = self.n, 2 * self.n, self.i_aux, self.k > 0
+        monitor, loop, general, accel = self.monitor, self, self.rhs, self.plant.acceleration
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            q, v = x[:n], x[n:n2]
-            c = loop.ctrl
-            if c is not law[0] or law[2] < 2:  # the call a PIDPBC caches after its first use
-                if c is not law[0]:
-                    law[0], law[2] = c, 0
-                law[1] = getattr(c, "control_unchecked", None) or c.control
-                law[2] += 1
+            q, v, c = x[:n], x[n:n2], loop.ctrl
             try:
-                tau, xidot = law[1](q, v, x[n2:i_aux])
+                tau, xidot = _law(c)(q, v, x[n2:i_aux])
             except (PidPbcError, np.linalg.LinAlgError):
                 return general(t, x)
-            if type(tau) is not np.ndarray:
-                tau = np.asarray(tau, dtype=float)
-            acc = accel(t, q, v, tau)
+            acc = accel(t, q, v, np.asarray(tau, dtype=float))
             out = np.concatenate((v, acc, xidot)) if has_state else np.concatenate((v, acc))
             if not math.isfinite(out.dot(out)):
                 return general(t, x)  # counted there
@@ -390,44 +340,32 @@ class ClosedLoop:
         evaluation, its result returned as it comes where it is valid.
 
         The closure also has ``rhs.many(ts, X)``: the same at the rows of X (B, dim), for
-        the times ts (B,), by the field's ``many`` (its values bit for bit, each row where
-        it is not valid redone by :meth:`rhs`, as one call would): the solver's dense
-        output evaluates its extra stages of many steps with it.
+        the times ts (B,), by the field's ``many`` where it has one (its values bit for
+        bit), each row where that is not valid redone by ``rhs``, as one call would: the
+        solver's dense output evaluates its extra stages of many steps with it.
         """
         monitor, loop, general = self.monitor, self, self.rhs
-        # (controller, its field): a cell of mixed slots
-        cur: list[Any] = [None, None]
 
         def rhs(t: float, x: np.ndarray) -> np.ndarray:
-            c = loop.ctrl
-            if c is not cur[0]:
-                cur[0], cur[1] = c, cast("SupportsModelField", c).model_field()
             try:
-                out, ok = cur[1](x)
+                out, ok = loop.field(x)
             except (PidPbcError, np.linalg.LinAlgError):
-                return general(t, x)
+                ok = False
             if ok:
                 monitor.nfev += 1
-                return out
+                return cast("np.ndarray", out)
             return general(t, x)  # names the cause, counted there
 
         def many(ts: np.ndarray, X: np.ndarray) -> np.ndarray:
-            c = loop.ctrl
-            if c is not cur[0]:
-                cur[0], cur[1] = c, cast("SupportsModelField", c).model_field()
-            batch = getattr(cur[1], "many", None)
-            if batch is None:
-                return np.array([rhs(float(t), x) for t, x in zip(ts, X, strict=True)])
-            try:
-                out, ok = batch(X)
-            except (PidPbcError, np.linalg.LinAlgError):
-                return np.array([rhs(float(t), x) for t, x in zip(ts, X, strict=True)])
-            good = int(np.count_nonzero(ok))
-            monitor.nfev += good
-            if good < len(ok):
-                for j in np.flatnonzero(~ok):
-                    out[j] = general(float(ts[j]), X[j])  # names the cause, counted there
-            return cast("np.ndarray", out)
+            batch = getattr(loop.field, "many", None)
+            out, ok = np.empty_like(X), np.zeros(len(X), dtype=bool)
+            if batch is not None:
+                with contextlib.suppress(PidPbcError, np.linalg.LinAlgError):
+                    out, ok = batch(X)
+            monitor.nfev += int(np.count_nonzero(ok))
+            for j in np.flatnonzero(~ok):
+                out[j] = rhs(float(ts[j]), X[j])
+            return out
 
         rhs.many = many  # type: ignore[attr-defined]
         return rhs
@@ -435,24 +373,25 @@ class ClosedLoop:
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt of the closed loop; NaN where it is undefined (see :class:`Monitor`)."""
         self.monitor.nfev += 1
-        n = self.n
+        n, c, mon = self.n, self.ctrl, self.monitor
         q, v = x[:n], x[n : 2 * n]
-        out = np.empty(self.dim)
+        out = np.full(self.dim, np.nan)
         if not finite(x):
-            self.monitor.flag_trial_state(t, x, self.dim)
-            out.fill(np.nan)
+            mon.flag_trial_state(t, x, self.dim)
             return out
-        c = self.ctrl
         xidot = None
-        tau: np.ndarray | None
         if self.sampled:
-            tau = self.held_tau
-            xi = self.held_xi
+            tau, xi = self.held_tau, self.held_xi
         else:
             xi = x[self.i_xi : self.i_aux]
-            tau, xidot = self.control(c, t, x, q, v, xi)
-            if tau is None:
-                out.fill(np.nan)
+            try:
+                tau, xidot = _law(c)(q, v, xi)
+            except (PidPbcError, np.linalg.LinAlgError) as exc:
+                mon.flag(t, x, *law_failure(exc))
+                return out
+            tau = np.asarray(tau, dtype=float)
+            if not finite(tau):
+                mon.flag(t, x, f"the controller's torque ({fmt(tau)})")
                 return out
             if self.k:
                 out[self.i_xi : self.i_aux] = xidot
@@ -465,49 +404,19 @@ class ClosedLoop:
         if self.opts.record_dissipation:
             out[self.i_w] = cast("SupportsDiagnostics", c).dissipation_rate(q, v, xi, xidot)
         if not finite(out):
-            self.monitor.flag(t, x, "the closed-loop vector field (forward dynamics)")
+            mon.flag(t, x, "the closed-loop vector field (forward dynamics)")
         return out
 
     # ------------------------------------------------------------------ records
     def record(self, t: float, x: np.ndarray) -> None:
         """Keep the sample (t, x): the state, the segment and (sampled data) the held xi, tau."""
-        r = self.records
-        if r.size == 0:
-            self._start_records()
-        r.append(t, x, self.seg, self.held_xi, self.held_tau)
+        held = np.concatenate([self.held_xi, self.held_tau]) if self.sampled else None
+        self.records.append(t, x, self.seg, held)
 
-    def _start_records(self, rows: int = 0) -> None:
-        o = self.opts
-        capacity = o.grid.size + 2 * len(o.controllers) + 2 + rows
-        self.records.start(self.dim, self.k, self.m, self.sampled, capacity)
 
-    def record_rows(self, rows: int) -> np.ndarray:
-        """The next ``rows`` rows of the records, (rows, dim), for the continuous loop's
-        integrator to write its samples into; :meth:`commit_rows` keeps those written."""
-        if self.records.size == 0:
-            self._start_records(rows)
-        return self.records.reserve(rows)
-
-    def commit_rows(self, ts: np.ndarray) -> None:
-        """Keep the first ``len(ts)`` rows of :meth:`record_rows`, the states at ``ts``."""
-        self.records.commit(ts, self.seg)
-
-    def recorded(self) -> Recorded:
-        """The records as arrays: t (N,), q, v (N, n), xi (N, k), seg (N,), aux (N, n_aux)
-        or ``None``, w (N,) or ``None``, held tau (N, m) or ``None``; contiguous copies."""
-        t, X, seg, xi_held, tau = self.records.arrays()
-        n = self.n
-        xi = xi_held if self.sampled else X[:, self.i_xi : self.i_aux]
-        return {
-            "t": t.copy(),
-            "q": X[:, :n].copy(),
-            "v": X[:, n : 2 * n].copy(),
-            "xi": xi.copy(),
-            "seg": seg.copy(),
-            "aux": X[:, self.i_aux : self.i_w].copy() if self.n_aux else None,
-            "w": X[:, self.i_w].copy() if self.opts.record_dissipation else None,
-            "tau": tau.copy() if self.sampled else None,
-        }
+def _law(c: Controller) -> _Law:
+    """The controller's ``control_unchecked`` where it has one, else its ``control``."""
+    return getattr(c, "control_unchecked", None) or c.control
 
 
 def check_initial_law(o: Options) -> None:
@@ -536,14 +445,18 @@ def progress_reporter(o: Options) -> Callable[[float], None] | None:
 
 
 def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
+    """(status, message) of a run. A stop of the controller's margin names the margin; a
+    ``"nan"`` stop what became NaN; any other status than the engine's own (``"diverged"``,
+    ``"integration_failed"``) is the controller's (a controller error's ``run_status``,
+    ``"singular_gain"`` of a :class:`~pidpbc_pin.errors.GainError`, its ``stop_status``):
+    that error's message as it is. Each is followed by where the run stopped."""
     o = loop.opts
     if stop is None:
         return "success", f"reached t_final = {o.t_final:g} s"
-    n = loop.n
+    n, status, detail = loop.n, stop.status, stop.detail
     names = list(o.ctrl.robot.coordinate_names)
     where = f"at t = {stop.t:.6g} s, q = {fmt(stop.x[:n])} {names}, v = {fmt(stop.x[n : 2 * n])}"
-    status = stop.status
-    if status == loop.stop_status and not stop.detail:
+    if status == loop.stop_status and not detail:
         c = cast("SupportsStop", loop.ctrl)  # a stop of its margin: the controller has one
         value = float(c.stop_margin(stop.x[:n], stop.x[n : 2 * n], loop.xi_of(stop.x)))
         name = getattr(c, "stop_name", "the stop margin")
@@ -554,12 +467,12 @@ def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
         )
     elif status == "diverged":
         message = f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}"
-    elif status == "left_domain":  # the controller raised: its state left where it is defined
-        message = f"{stop.detail} {where}"
-    elif status in ("nan", "singular_gain", loop.stop_status):
-        message = f"{stop.detail} became NaN or inf {where}"
+    elif status == "nan":
+        message = f"{detail} became NaN or inf {where}"
+    elif status == "integration_failed":
+        message = f"the integrator ({o.method}) failed: {detail} {where}"
     else:
-        message = f"the integrator ({o.method}) failed: {stop.detail} {where}"
+        message = f"{detail} {where}"
     if stop.t_ok is not None:
         message += (
             f" (a trial point of the integrator; the trajectory ends at the last accepted "

@@ -262,74 +262,39 @@ def _coefficients(F, K, h, y_old, y):  # pragma: no cover - compiled
 
 
 @compile_function
-def _value(F, y_old, x, i):  # pragma: no cover - compiled
-    """Component i of the interpolant at theta = x (the nested form of the docstring)."""
-    x1 = 1.0 - x
-    acc = F[6, i]
-    for r in range(5, -1, -1):
-        acc = F[r, i] + (x1 if r % 2 == 0 else x) * acc
-    return y_old[i] + x * acc
-
-
-@compile_function
 def _dense_values(F, y_old, t_old, h, ts):  # pragma: no cover - compiled
-    """The interpolant at the times ts, as an (n, len(ts)) array."""
+    """The interpolant at the times ts (the nested form of the docstring), as (len(ts), n)."""
     n = y_old.shape[0]
-    out = np.empty((n, ts.shape[0]))
+    out = np.empty((ts.shape[0], n))
     for k in range(ts.shape[0]):
         x = (ts[k] - t_old) / h
+        x1 = 1.0 - x
         for i in range(n):
-            out[i, k] = _value(F, y_old, x, i)
+            acc = F[6, i]
+            for r in range(5, -1, -1):
+                acc = F[r, i] + (x1 if r % 2 == 0 else x) * acc
+            out[k, i] = y_old[i] + x * acc
     return out
 
 
 @compile_function
-def _keep(P, S, m, K, f_new, y_old, y, h, t_old, k, j, rows):  # pragma: no cover - compiled
-    """Block m of the steps held: P[m] = (K[:rows], f_new, ..., y_old, y), S[m] = (h, t_old,
-    k, j); ``rows`` = 12 (the extra stages made later) or 16 (made already, in K)."""
-    n = y.shape[0]
-    for r in range(rows):
-        for i in range(n):
-            P[m, r, i] = K[r, i]
-    for i in range(n):
-        P[m, 12, i] = f_new[i]
-        P[m, 16, i] = y_old[i]
-        P[m, 17, i] = y[i]
-    S[m, 0] = h
-    S[m, 1] = t_old
-    S[m, 2] = k
-    S[m, 3] = j
-
-
-@compile_function
 def _stage_rows(P, S, s):  # pragma: no cover - compiled
-    """Stage s's state of every block held: y_old + h sum_{j<s} a_sj K[j], as (m, n)."""
-    m, n = P.shape[0], P.shape[2]
-    out = np.empty((m, n))
-    for b in range(m):
-        h = S[b, 0]
-        for i in range(n):
-            acc = 0.0
-            for j in range(s):
-                a = A[s, j]
-                if a != 0.0:
-                    acc += a * P[b, j, i]
-            out[b, i] = P[b, 16, i] + h * acc
+    """Stage s's state of every block held (its K in rows 0..15, y_old in row 16, h in
+    S[b, 0]): the arithmetic of :func:`_stage`, as (m, n)."""
+    out = np.empty((P.shape[0], P.shape[2]))
+    for b in range(P.shape[0]):
+        out[b] = _stage(P[b], s, P[b, s - 1], P[b, 16], S[b, 0])
     return out
 
 
 @compile_function
 def _fill_steps(P, S, t_out, out):  # pragma: no cover - compiled
     """out[k:k_end] <- the interpolant of block b at t_out[k:k_end], for every block."""
-    n = P.shape[2]
-    F = np.empty((7, n))
+    F = np.empty((7, P.shape[2]))
     for b in range(P.shape[0]):
-        h, t_old = S[b, 0], S[b, 1]
+        h, t_old, k, k_end = S[b, 0], S[b, 1], int(S[b, 2]), int(S[b, 3])
         _coefficients(F, P[b], h, P[b, 16], P[b, 17])
-        for k in range(int(S[b, 2]), int(S[b, 3])):
-            x = (t_out[k] - t_old) / h
-            for i in range(n):
-                out[k, i] = _value(F, P[b, 16], x, i)
+        out[k:k_end] = _dense_values(F, P[b, 16], t_old, h, t_out[k:k_end])
 
 
 # ------------------------------------------------------------------ the solver
@@ -350,7 +315,7 @@ class Dop853Interpolant:
         if self.h == 0:  # a step of length 0: the state itself
             vals = np.repeat(self.y_old[:, None], times.size, axis=1)
         else:
-            vals = _dense_values(self.F, self.y_old, self.t_old, self.h, times)
+            vals = _dense_values(self.F, self.y_old, self.t_old, self.h, times).T
         return vals[:, 0] if ts.ndim == 0 else vals
 
 
@@ -397,8 +362,12 @@ class Dop853:
             raise ValueError("`atol` must be non-negative.")
         self.status = "running"
         self.nfev, self.njev, self.nlu = 0, 0, 0
-        self.fun, self.f = self._as_array_field(fun, self.t, y)
+        self.fun, self.f = fun, fun(self.t, y.copy())
         self.nfev += 1
+        if not (type(self.f) is np.ndarray and self.f.dtype == y.dtype and self.f.shape == y.shape):
+            # a list, or a scalar where n = 1: made an array (raises here where it cannot be)
+            self.f = np.array(np.broadcast_to(np.asarray(self.f, dtype=float), y.shape))
+            self.fun = lambda t, x: np.array(np.broadcast_to(np.asarray(fun(t, x), float), y.shape))
         self.K = np.zeros((16, n))  # the stages of the last step (rows as in the tableau)
         self.f_new = self.f  # f at the end of the last step
         if first_step is None:
@@ -410,22 +379,12 @@ class Dop853:
         self.h_previous = 0.0
         many = getattr(fun, "many", None)
         self._many = many if callable(many) else None
-        self._pending = _Pending(n)
-        self._pending.flush = self.flush_samples
-
-    def _as_array_field(self, fun: Callable[..., Any], t0: float, y: np.ndarray) -> Any:
-        """(``fun`` itself where it returns float64 arrays of y's shape, else a wrapper that
-        makes them (a list, a scalar where n = 1); f(t0, y0)): one evaluation."""
-        f0 = fun(t0, y.copy())
-        if type(f0) is np.ndarray and f0.dtype == np.float64 and f0.shape == y.shape:
-            return fun, f0
-        shape = y.shape
-
-        def as_array(t: float, x: np.ndarray) -> np.ndarray:
-            return np.array(np.broadcast_to(np.asarray(fun(t, x), dtype=float), shape))
-
-        # raises here, where the shape cannot be made
-        return as_array, np.array(np.broadcast_to(np.asarray(f0, dtype=float), shape))
+        # the steps held by sample_later: m of them, written at t_out into out
+        self._P, self._S, self._m = np.empty((0, 18, n)), np.empty((0, 4)), 0
+        self._t_out: np.ndarray | None = None
+        self._out: np.ndarray | None = None
+        self._source: np.ndarray | None = None  # the times of sample_later, as floats
+        self._times: list[float] = []
 
     def _initial_step(self) -> float:
         """HNW I, Sec. II.4: h0 = 0.01 |y0| / |f0| (RMS norms scaled by atol + rtol |y0|),
@@ -462,17 +421,13 @@ class Dop853:
         d, t_bound = self.direction, self.t_bound
         rtol, atol = self.rtol, self.atol
         min_step = 10 * abs(math.nextafter(t, d * math.inf) - t)
-        h_abs = min(self.h_abs, self.max_step)
-        if h_abs < min_step:
-            h_abs = min_step
+        h_abs = max(min(self.h_abs, self.max_step), min_step)
         rejected = False
         while True:
             if h_abs < min_step:
                 self.status = "failed"
                 return TOO_SMALL_STEP
-            t_new = t + h_abs * d
-            if d * (t_new - t_bound) > 0:
-                t_new = t_bound
+            t_new = min(t + h_abs, t_bound) if d > 0 else max(t - h_abs, t_bound)
             h = t_new - t
             h_abs = abs(h)
             g = self.f
@@ -513,20 +468,29 @@ class Dop853:
         return Dop853Interpolant(self.t_old, self.t, self.y_old, F)
 
     # -------------------------------------------------------------- sampling in bulk
+    #: steps held at most by :meth:`sample_later` (128 blocks of a state of 6 take 110 kB;
+    #: a flush's fixed cost is shared by 128 steps)
+    CAPACITY = 128
+
     def sample_later(self, t_out: np.ndarray, k: int, t_hi: float, out: np.ndarray) -> int:
         """Rows ``out[j] = y(t_out[j])`` for j = k, k+1, ... while ``t_out[j] <= t_hi``
         (t_out increasing, inside the last step), written at the next
         :meth:`flush_samples` (or when the buffer is full; a call into other arrays flushes
         first). Returns the j after the last row it will write; ``nfev`` counts the three
         extra evaluations now (made now, or with ``fun.many`` at the flush for every step
-        held). ``t_out`` is read once: keep it unchanged while sampling into it."""
-        pend = self._pending
-        if t_out is not pend.source:
-            pend.read(t_out)
-        j = bisect.bisect_right(pend.times, t_hi, k)
+        held). ``t_out`` is read once: keep it unchanged while sampling into it.
+
+        A step held is a block of :attr:`_P`, (18, n): its stages (rows 0..15; 13..15 made
+        at the flush where the field has ``many``), y_old (16), y (17), and a row of
+        :attr:`_S`: (h, t_old, k, j)."""
+        if t_out is not self._source:
+            self._source, self._times = t_out, t_out.tolist()
+        j = bisect.bisect_right(self._times, t_hi, k)
         if j <= k:
             return j
-        pend.into(t_out, out)
+        if t_out is not self._t_out or out is not self._out:
+            self.flush_samples()
+            self._t_out, self._out = t_out, out
         if self.t == self.t_old:
             out[k:j] = self.y
             return j
@@ -536,11 +500,14 @@ class Dop853:
             rows = 16
         else:
             self.nfev += 3
-        m = pend.m
-        _keep(pend.blocks, pend.scalars, m, self.K, self.f_new, self.y_old, self.y,
-              self.h_previous, self.t_old, k, j, rows)  # fmt: skip
-        pend.m = m + 1
-        if pend.m == pend.CAPACITY:
+        if self._P.shape[0] == 0:
+            self._P, self._S = np.zeros((self.CAPACITY, 18, self.n)), np.zeros((self.CAPACITY, 4))
+        P = self._P[self._m]
+        P[:rows] = self.K[:rows]
+        P[12], P[16], P[17] = self.f_new, self.y_old, self.y
+        self._S[self._m] = (self.h_previous, self.t_old, k, j)
+        self._m += 1
+        if self._m == self.CAPACITY:
             self.flush_samples()
         return j
 
@@ -552,15 +519,14 @@ class Dop853:
 
     def flush_samples(self) -> None:
         """Write the rows of the steps held by :meth:`sample_later`."""
-        pend = self._pending
-        m = pend.m
+        m = self._m
         if m == 0:
             return
-        P, S = pend.blocks[:m], pend.scalars[:m]
+        P, S = self._P[:m], self._S[:m]
         if self._many is not None:
             self._extra_held(P, S)
-        _fill_steps(P, S, pend.t_out, pend.out)
-        pend.m = 0
+        _fill_steps(P, S, self._t_out, self._out)
+        self._m = 0
 
     def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
         """The extra stages 13..15 of every block held, a stage at a time: the states by one
@@ -569,34 +535,3 @@ class Dop853:
         many = cast("Callable[[np.ndarray, np.ndarray], np.ndarray]", self._many)
         for s, c in _EXTRA:
             P[:, s] = many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
-
-
-class _Pending:
-    """The steps of :meth:`Dop853.sample_later` whose rows are not written yet: per step its
-    stages and ends (y_old, y) in one (18, n) block and (h, t_old, k, k_end)."""
-
-    #: steps held at most (128 blocks of a state of 6 take 110 kB; a flush's fixed cost is
-    #: shared by 128 steps)
-    CAPACITY = 128
-
-    def __init__(self, n: int) -> None:
-        self.n, self.m = n, 0  # steps held, in the first m entries of:
-        self.blocks = np.empty((0, 18, n))
-        self.scalars = np.empty((0, 4))
-        self.t_out: np.ndarray | None = None  # where the steps held write
-        self.out: np.ndarray | None = None
-        self.source: np.ndarray | None = None  # the times of sample_later, as floats
-        self.times: list[float] = []
-        self.flush: Callable[[], None] = lambda: None
-
-    def read(self, t_out: np.ndarray) -> None:
-        self.source, self.times = t_out, t_out.tolist()
-
-    def into(self, t_out: np.ndarray, out: np.ndarray) -> None:
-        """The next step held writes out[k:j] at t_out[k:j] (other arrays: flush first)."""
-        if t_out is not self.t_out or out is not self.out:
-            self.flush()
-            self.t_out, self.out = t_out, out
-        if self.blocks.shape[0] == 0:
-            self.blocks = np.zeros((self.CAPACITY, 18, self.n))
-            self.scalars = np.zeros((self.CAPACITY, 4))

@@ -48,15 +48,14 @@ MuJoCo is an optional dependency: ``pip install pidpbc_pin[mujoco]``. Importing
 
 from __future__ import annotations
 
+import importlib
 import math
 import os
 import re
 import time
-import types
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -82,7 +81,7 @@ from .protocol import Controller
 from .sampled import _Ticker, march
 from .trajectory import Trajectory
 
-# MuJoCo is imported by the first run on it (_import_mujoco says how to install it)
+# MuJoCo is imported by the first plant built (MujocoPlant says how to install it)
 if TYPE_CHECKING:
     import mujoco
 else:
@@ -92,31 +91,14 @@ __all__ = ["MeshWarning", "MujocoPlant", "run_mujoco", "simulate_mujoco"]
 
 #: Mesh formats MuJoCo decodes.
 _MESH_FORMATS = (".stl", ".obj", ".msh")
+_UNREAD = f"not found or not a format MuJoCo reads ({', '.join(_MESH_FORMATS)})"
 _COMPILER = (
     '<compiler angle="radian" discardvisual="false" fusestatic="false" '
     'inertiafromgeom="false" strippath="false" balanceinertia="false"/>'
 )
 
 
-def _import_mujoco() -> types.ModuleType:
-    try:
-        import mujoco
-    except ImportError as exc:
-        raise SimulationError(
-            "the MuJoCo engine needs the mujoco package, which is not installed: "
-            "pip install pidpbc_pin[mujoco]"
-        ) from exc
-    return mujoco
-
-
 # ---------------------------------------------------------------------------- URDF -> MJCF
-@dataclass(frozen=True)
-class _Prepared:
-    xml: str
-    adjusted: tuple[tuple[str, float, float], ...]  # (link, added mass, added moment)
-    dropped: tuple[tuple[str, str, str], ...]  # (link, mesh file name, why)
-
-
 def _child(parent: ET.Element, tag: str, **defaults: str) -> ET.Element:
     """The first ``tag`` child of ``parent``, made (with the attributes ``defaults``) if none."""
     found = parent.find(tag)
@@ -131,18 +113,13 @@ def _floor_inertial(
     The tensor gets :math:`(\\delta - \\lambda_{min})\\mathbb 1` added (same principal axes,
     triangle inequality kept). Returns (added mass [kg], added moment [kg m^2]) or None.
     """
+    keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
     inertial = _child(link, "inertial")
     mass_el = _child(inertial, "mass", value="0")
-    inertia_el = _child(
-        inertial, "inertia", **dict.fromkeys(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), "0")
-    )
+    inertia_el = _child(inertial, "inertia", **dict.fromkeys(keys, "0"))
     mass = float(mass_el.get("value", "0"))
-    i = {k: float(inertia_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-    tensor = [
-        [i["ixx"], i["ixy"], i["ixz"]],
-        [i["ixy"], i["iyy"], i["iyz"]],
-        [i["ixz"], i["iyz"], i["izz"]],
-    ]
+    xx, xy, xz, yy, yz, zz = (float(inertia_el.get(k, "0")) for k in keys)
+    tensor = [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]
     lam = float(np.linalg.eigvalsh(np.array(tensor))[0])
     dm = max(min_mass - mass, 0.0)
     di = max(min_inertia - lam, 0.0)
@@ -171,19 +148,18 @@ def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tu
                 if path is not None and os.path.splitext(path)[1].lower() in _MESH_FORMATS:
                     mesh.set("filename", path)
                     continue
-                why = (
-                    f"refused: {refused}"
-                    if refused
-                    else "not found or not a format MuJoCo reads (" + ", ".join(_MESH_FORMATS) + ")"
-                )
+                why = f"refused: {refused}" if refused else _UNREAD
                 link.remove(elem)
                 dropped.append((link.get("name", "?"), fname, why))
     return dropped
 
 
-def _prepare_urdf(robot: Robot, min_mass: float, min_inertia: float, limits: bool) -> _Prepared:
+def _prepare_urdf(
+    robot: Robot, min_mass: float, min_inertia: float, limits: bool
+) -> tuple[str, list[tuple[str, float, float]], list[tuple[str, str, str]]]:
     """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
-    (and without joint ranges unless ``limits``)."""
+    (and without joint ranges unless ``limits``); the links whose inertial was raised, as
+    (link, added mass, added moment), and the meshes left out, as (link, file name, why)."""
     xml = robot.model_xml
     if xml is None:
         raise URDFError(
@@ -213,18 +189,7 @@ def _prepare_urdf(robot: Robot, min_mass: float, min_inertia: float, limits: boo
             lim.attrib.pop("upper", None)
     block = ET.fromstring(f"<mujoco>{_COMPILER}</mujoco>")
     root.insert(0, block)
-    return _Prepared(ET.tostring(root, encoding="unicode"), tuple(adjusted), tuple(dropped))
-
-
-def _compile(mujoco: types.ModuleType, prepared: _Prepared, source: str | None) -> mujoco.MjModel:
-    try:
-        return mujoco.MjModel.from_xml_string(prepared.xml)
-    except ValueError as exc:
-        msg = " ".join(str(exc).split())
-        found = re.search(r"Element name '([^']*)'", msg)
-        raise URDFError(
-            f"MuJoCo rejected the URDF: {msg}", source, link=found.group(1) if found else None
-        ) from exc
+    return ET.tostring(root, encoding="unicode"), adjusted, dropped
 
 
 # ---------------------------------------------------------------------------- the plant
@@ -264,37 +229,42 @@ class MujocoPlant:
         damping: bool = True,
         friction: bool = True,
     ) -> None:
-        mujoco = _import_mujoco()
-        #: the mujoco module (imported when the plant is built)
-        self.mj = mujoco
-        integrators = {
-            "RK4": mujoco.mjtIntegrator.mjINT_RK4,
-            "Euler": mujoco.mjtIntegrator.mjINT_EULER,
-            "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
-            "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
-        }
+        try:  # the mujoco module, imported when the first plant is built
+            self.mj = mujoco = importlib.import_module("mujoco")
+        except ImportError as exc:
+            raise SimulationError(
+                "the MuJoCo engine needs the mujoco package, which is not installed: "
+                "pip install pidpbc_pin[mujoco]"
+            ) from exc
+        integrators = ("RK4", "Euler", "implicit", "implicitfast")
         if integrator not in integrators:
             raise ConfigurationError(
                 f"integrator must be one of {', '.join(integrators)}, got {integrator!r}"
             )
         timestep = validation.positive("timestep", timestep, unit="[s]")
-        validation.positive("min_mass", min_mass, unit="[kg]")
-        validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
+        min_mass = validation.positive("min_mass", min_mass, unit="[kg]")
+        min_inertia = validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
         self.robot = robot
-        prepared = _prepare_urdf(robot, float(min_mass), float(min_inertia), joint_limits)
-        for link, fname, why in prepared.dropped:
+        xml, adjusted, dropped = _prepare_urdf(robot, min_mass, min_inertia, joint_limits)
+        for link, fname, why in dropped:
             warnings.warn(
                 f"link {link!r}: mesh {fname!r} {why}; its geometry is left out of the MuJoCo "
                 "model (the dynamics do not depend on it)",
                 MeshWarning,
                 stacklevel=2,
             )
-        self.adjusted_links = prepared.adjusted
-        self.dropped_meshes = tuple((link, fname) for link, fname, _ in prepared.dropped)
-        self.model = m = _compile(mujoco, prepared, getattr(robot, "source", None))
+        self.adjusted_links = tuple(adjusted)
+        self.dropped_meshes = tuple((link, fname) for link, fname, _ in dropped)
+        try:
+            self.model = m = mujoco.MjModel.from_xml_string(xml)
+        except ValueError as exc:
+            msg = " ".join(str(exc).split())
+            found = re.search(r"Element name '([^']*)'", msg)
+            bad = found.group(1) if found else None
+            raise URDFError(f"MuJoCo rejected the URDF: {msg}", robot.source, link=bad) from exc
         self._map_joints()
         m.opt.timestep = timestep
-        m.opt.integrator = integrators[integrator]
+        m.opt.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator.upper())
         m.opt.gravity[:] = np.asarray(robot.gravity, dtype=float)
         off = mujoco.mjtDisableBit
         flags = int(off.mjDSBL_CONTACT) | int(off.mjDSBL_AUTORESET)
@@ -316,26 +286,22 @@ class MujocoPlant:
         self.reset(np.zeros(robot.n))
 
     def _map_joints(self) -> None:
+        """:attr:`qpos_index`, :attr:`dof_index` of the robot's coordinates in the model."""
         mj, m, robot = self.mj, self.model, self.robot
-        qadr, dadr = [], []
-        for name in robot.coordinate_names:
-            jid = mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name)
+        ids = [mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name) for name in robot.coordinate_names]
+        for name, jid in zip(robot.coordinate_names, ids, strict=True):
             if jid < 0:
                 raise URDFError(
-                    f"joint {name!r} is missing from the MuJoCo model",
-                    getattr(robot, "source", None),
-                    joint=name,
+                    f"joint {name!r} is missing from the MuJoCo model", robot.source, joint=name
                 )
-            qadr.append(int(m.jnt_qposadr[jid]))
-            dadr.append(int(m.jnt_dofadr[jid]))
         if m.nq != robot.n or m.nv != robot.n:
             raise URDFError(
                 f"the MuJoCo model has nq = {m.nq}, nv = {m.nv}; the robot has n = {robot.n} "
                 f"one-DOF joints {robot.coordinate_names}",
-                getattr(robot, "source", None),
+                robot.source,
             )
-        self.qpos_index = np.array(qadr, dtype=np.intp)
-        self.dof_index = np.array(dadr, dtype=np.intp)
+        self.qpos_index = np.array(m.jnt_qposadr[ids], dtype=np.intp)
+        self.dof_index = np.array(m.jnt_dofadr[ids], dtype=np.intp)
 
     def __repr__(self) -> str:
         return (
@@ -480,31 +446,26 @@ class _MujocoRun:
         self.applied = np.zeros(loop.m)
         self.scratch = plant.mj.MjData(plant.model)  # where a sample inside a step is made
 
-    def apply(self) -> None:
-        """qfrc_applied = sat(held tau) (+ a constant disturbance)."""
+    def tick(self, t: float, x: FloatArray) -> None:
+        """The engine's tick, then qfrc_applied = sat(held tau) (+ a constant disturbance)."""
+        self.ticker.tick(t, x)
         loop, plant = self.loop, self.plant
         tau = loop.plant.saturate(loop.held_tau)
         self.applied = tau if self.d_const is None else tau + self.d_const
         plant.data.qfrc_applied[plant.actuated_dof] = self.applied
 
-    def steps(self, d: mujoco.MjData, ta: float, length: float, count: int = 1) -> None:
-        """``count`` MuJoCo steps of ``length`` [s] on ``d`` from time ``ta`` [s]; a
-        time-varying disturbance is held over each step at its midpoint value."""
+    def steps(self, d: mujoco.MjData, ta: float, length: float) -> None:
+        """One MuJoCo step of ``length`` [s] on ``d`` from time ``ta`` [s]; a time-varying
+        disturbance is held over it at its midpoint value."""
         plant = self.plant
-        mj, m = plant.mj, plant.model
+        if self.d_fun is not None:
+            extra = np.asarray(self.d_fun(ta + 0.5 * length), dtype=float)
+            d.qfrc_applied[plant.actuated_dof] = self.applied + extra
         if length != self.h:
-            m.opt.timestep = length
-        try:
-            if self.d_fun is None:
-                mj.mj_step(m, d, count)
-            else:
-                for j in range(count):
-                    extra = np.asarray(self.d_fun(ta + (j + 0.5) * length), dtype=float)
-                    d.qfrc_applied[plant.actuated_dof] = self.applied + extra
-                    mj.mj_step(m, d)
-        finally:
-            m.opt.timestep = self.h
-        self.i += count
+            plant.model.opt.timestep = length
+        plant.mj.mj_step(plant.model, d)
+        plant.model.opt.timestep = self.h
+        self.i += 1
 
     def read(self, d: mujoco.MjData, x: FloatArray) -> None:
         """The MuJoCo state of ``d`` into x[:2n] (paper's order)."""
@@ -521,29 +482,15 @@ class _MujocoRun:
         length = (t1 - t0) / n_steps
         if abs(length - self.h) <= 1e-9 * self.h:
             length = self.h  # a whole tick: MuJoCo's own step (no rounding of timestep)
-        d = self.plant.data
-        j = 0  # steps taken in this interval
-        for ts in t_out.tolist():
-            # the step [t0 + i L, t0 + (i + 1) L) holding ts, by the same arithmetic as
-            # its ends (a sample on an end is the state there)
-            i = min(max(int((ts - t0) // length), 0), n_steps - 1)
-            while i > 0 and t0 + i * length > ts:
-                i -= 1
-            while i < n_steps - 1 and t0 + (i + 1) * length <= ts:
-                i += 1
-            if i > j:
-                self.steps(d, t0 + j * length, length, i - j)
-                j = i
+        d, times, k = self.plant.data, t_out.tolist(), 0
+        for j in range(n_steps):
+            # the samples in the step [t0 + j L, t0 + (j + 1) L) (the last to t1)
             ta = t0 + j * length
-            xs = x.copy()
-            if ts == ta:
-                self.read(d, xs)
-                self.check(ts, xs)
-                self.record(ts, xs)
-            else:
-                self.sample(d, ta, ts, xs)
-        if n_steps > j:
-            self.steps(d, t0 + j * length, length, n_steps - j)
+            tb = t0 + (j + 1) * length if j < n_steps - 1 else math.inf
+            while k < len(times) and times[k] < tb:
+                self.sample(d, ta, times[k], x.copy())
+                k += 1
+            self.steps(d, ta, length)
         self.read(d, x)
         self.check(t1, x)
         if self.report is not None:
@@ -551,15 +498,17 @@ class _MujocoRun:
         return None, x
 
     def sample(self, d: mujoco.MjData, ta: float, ts: float, x: FloatArray) -> None:
-        """Record the state at ts [s] inside the step of ``d`` that starts at ta: one MuJoCo
-        step of the partial length ts - ta from the step's start, made on a copy of ``d``
-        (``mj_copyData``), so that the run goes on from ``d`` as it was."""
-        plant, scratch = self.plant, self.scratch
-        plant.mj.mj_copyData(scratch, plant.model, d)
-        self.steps(scratch, ta, ts - ta)
-        self.read(scratch, x)
+        """Record the state at ts [s] in the step of ``d`` that starts at ta: ``d``'s own at
+        ta, else one MuJoCo step of the partial length ts - ta from the step's start, made
+        on a copy of ``d`` (``mj_copyData``), so that the run goes on from ``d`` as it was."""
+        if ts != ta:
+            plant, d_ts = self.plant, self.scratch
+            plant.mj.mj_copyData(d_ts, plant.model, d)
+            self.steps(d_ts, ta, ts - ta)
+            d = d_ts
+        self.read(d, x)
         self.check(ts, x)
-        self.record(ts, x, scratch)
+        self.record(ts, x, d)
 
     def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
@@ -581,10 +530,6 @@ class _MujocoRun:
         plant.mj.mj_forward(plant.model, d)  # qacc under the applied force
         self.loop.record(t, x)
         self.qdd.append(d.qacc[plant.dof_index].copy())
-
-    def tick(self, t: float, x: FloatArray) -> None:
-        self.ticker.tick(t, x)
-        self.apply()
 
     def run(self) -> Stop | None:
         """Every segment, on the schedule of the Pinocchio engine's sampled-data mode
@@ -647,11 +592,9 @@ def run_mujoco(o: Options) -> Trajectory:
     substeps = max(1, math.ceil(o.period / o.max_step - 1e-9))
     plant = MujocoPlant(o.plant, timestep=o.period / substeps, damping=o.damping, friction=False)
     plant.reset(o.q0, o.v0)
-    loop = ClosedLoop(o)
     # MuJoCo integrates no auxiliary quadrature (PID-PBC's V_N along the motion): the
     # diagnostics fall back to the controller's own V_N(q_u) per sample
-    loop.n_aux, loop.i_w = 0, loop.i_aux
-    loop.dim = loop.i_w
+    loop = ClosedLoop(o, auxiliary=False)
     run = _MujocoRun(loop, plant, progress_reporter(o))
     wall0 = time.perf_counter()
     with np.errstate(over="ignore", invalid="ignore"):
@@ -661,29 +604,17 @@ def run_mujoco(o: Options) -> Trajectory:
     if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
         if not loop.records.t or stop.t > loop.records.t[-1]:
             run.record(stop.t, stop.x)
-    return _result(loop, run, status, message, wall)
-
-
-def _result(
-    loop: ClosedLoop, run: _MujocoRun, status: str, message: str, wall: float
-) -> Trajectory:
-    """The engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev."""
+    # the engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev
     traj = assemble(loop, status, message, wall)
     qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
-    # the deferred signals: their arrays (None for a signal the controller has not) by name
-    pending: Callable[[str], dict[str, FloatArray | None]] | None
-    pending = traj.__dict__.get("_deferred")
-    if pending is None:
-        traj.qdd = qdd
-    else:  # the signals stay deferred; qdd is MuJoCo's, not the Pinocchio plant's
-        deferred = pending
+    deferred = traj.__dict__["_deferred"]  # the signals stay deferred; qdd is MuJoCo's
 
-        def evaluate(part: str = "all") -> dict[str, FloatArray | None]:
-            values = {} if part == "qdd" else deferred(part)  # qdd: MuJoCo's own
-            values["qdd"] = qdd
-            return values
+    def evaluate(part: str = "all") -> dict[str, FloatArray | None]:
+        values = {} if part == "qdd" else dict(deferred(part))
+        values["qdd"] = qdd
+        return values
 
-        traj.__dict__["_deferred"] = evaluate
+    traj.__dict__["_deferred"] = evaluate
     traj.engine = "mujoco"
     model = run.plant.model
     stages = 4 if model.opt.integrator == run.plant.mj.mjtIntegrator.mjINT_RK4 else 1
@@ -729,17 +660,14 @@ def simulate_mujoco(
     Returns:
         The :class:`~pidpbc_pin.simulation.Trajectory` (``engine == "mujoco"``).
     """
-    if isinstance(substeps, (bool, np.bool_)) or not (
-        isinstance(substeps, (int, np.integer)) and substeps >= 1
-    ):
-        raise ConfigurationError(f"substeps must be an integer >= 1, got {substeps!r}")
+    substeps = validation.samples(substeps, "substeps")
     if given(options, "max_step") or given(options, "control_period") or "engine" in options:
         raise ConfigurationError(
             "simulate_mujoco sets max_step (control_period / substeps) and engine itself"
             " (and takes control_period as its own argument, not in a Feedback)"
         )
     T = validation.positive("control_period", control_period, unit="[s]")
-    kw = set_field(set_field(options, "control_period", T), "max_step", T / int(substeps))
+    kw = set_field(set_field(options, "control_period", T), "max_step", T / substeps)
     return simulate(ctrl, q0, v0, t_final, setpoints, engine="mujoco", **kw)
 
 

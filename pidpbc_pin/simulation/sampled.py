@@ -13,18 +13,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import cast
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike
 
 from .._lazy import LazyModule
 from ..errors import PidPbcError
 from ..protocols import FloatArray, IntArray
 from .closed_loop import ClosedLoop, NonFinite, Stop, budget_spent, finite, law_failure
 from .options import MAX_FIXED_STEP, fmt
-from .protocol import Controller, SupportsStop
+from .protocol import Controller
 
 #: the RK4 arithmetic, compiled: imports Numba, so it loads with the first fast step
 _rk4 = LazyModule("pidpbc_pin._kernels_numba")
@@ -59,37 +57,29 @@ class _Ticker:
         self.loop = loop
         o = loop.opts
         self.T = o.period
-        self.noise = o.noise_std
-        self.rng = None if self.noise is None else np.random.default_rng(o.seed)
+        self.noise = np.zeros(2 * loop.n) if o.noise_std is None else o.noise_std
+        self.rng = None if o.noise_std is None else np.random.default_rng(o.seed)
         self.stepper: _FixedStep | None = None  # told the held torque at each tick
-        self._update_of: object = None  # the controller whose update call is cached
-        # sampled_update(q, v, xi, period, memory) -> (tau, xi, memory); memory is the
-        # controller's own (opaque here)
-        self._update: Callable[..., tuple[ArrayLike, ArrayLike, object]] | None = None
 
     def measure(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(q, v) at the tick, fresh arrays: the state plus one Gaussian sample of noise a
+        coordinate (std ``noise_std``) when asked."""
         n = self.loop.n
         q, v = x[:n].copy(), x[n : 2 * n].copy()
         if self.rng is not None:
-            assert self.noise is not None
             e = self.rng.normal(0.0, 1.0, 2 * n) * self.noise
-            q += e[:n]
-            v += e[n:]
+            q, v = q + e[:n], v + e[n:]
         return q, v
 
     def update(self, c: Controller, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(tau_k, xi_k) by the controller's ``sampled_update(q, v, xi, period, memory) ->
+        (tau, xi, memory)`` (its unchecked variant where it has one: the measured (q, v) are
+        fresh finite float64 copies), memory its own; else by holding the previous rate."""
         loop = self.loop
-        if c is not self._update_of:
-            # the measured (q, v) are fresh finite float64 copies: the unchecked update applies
-            self._update_of = c
-            self._update = getattr(c, "sampled_update_unchecked", None) or getattr(
-                c, "sampled_update", None
-            )
-        update = self._update
+        update = getattr(c, "sampled_update_unchecked", None) or getattr(c, "sampled_update", None)
         if update is not None:
             tau, xi, loop.memory = update(q, v, loop.held_xi, self.T, loop.memory)
-            xi = np.asarray(xi, dtype=float)
-            return np.asarray(tau, dtype=float), (xi if xi.ndim == 1 else xi.reshape(-1))
+            return np.asarray(tau, dtype=float), np.asarray(xi, dtype=float).reshape(-1)
         xi = loop.held_xi if loop.memory is None else loop.held_xi + self.T * loop.memory
         tau, rate = c.control(q, v, xi)
         loop.memory = np.asarray(rate, dtype=float).reshape(-1)
@@ -104,10 +94,9 @@ class _Ticker:
             raise NonFinite(t, x.copy(), *law_failure(exc)) from exc
         if not finite(tau):
             raise NonFinite(t, x.copy(), f"the controller's torque ({fmt(tau)})")
-        if loop.watch:  # the law is evaluated, hence can be singular, at the ticks only
-            margin = float(cast("SupportsStop", loop.ctrl).stop_margin(q, v, xi))
-            if loop.sign0 * margin / loop.scale0 - loop.opts.det_threshold <= 0:
-                raise NonFinite(t, x.copy(), "", loop.stop_status or "singular_gain")
+        # the law is evaluated, hence can be singular, at the ticks only
+        if loop.watch and loop.margin(q, v, xi) <= 0:
+            raise NonFinite(t, x.copy(), "", loop.monitor.stop_status)
         loop.held_xi = xi
         loop.ticks.append(tau)
         loop.held_tau = tau
@@ -170,7 +159,6 @@ class _FixedStep:
         o = loop.opts
         self.loop, self.report = loop, report
         self.h = min(o.period, o.max_step, MAX_FIXED_STEP)
-        self.budget = np.inf if o.max_steps is None else o.max_steps
         n, rhs = loop.n, loop.rhs
 
         def field(t: float, x: FloatArray, q: FloatArray, w: FloatArray, out: FloatArray) -> None:
@@ -180,29 +168,19 @@ class _FixedStep:
         self._force = np.zeros(n)  # the held generalised force, in Pinocchio's joint order
         p = loop.plant  # where the actuated coordinates sit in it:
         self._actuated = np.arange(p.s, n) if p.permutation is None else p.permutation[1][p.s :]
-        self.fast = self._make_fast() if self._fast_applies() else None
-        self._last: tuple[FloatArray, float] | None = None  # (x, event value) of the last step
+        # the fast step: pin.aba under the held force, where the force is constant over a tick
+        self.fast: _Step | None = None
+        if p.direct_aba and p.D is None and p.disturbance_function is None and loop.dim == 2 * n:
+            model, data, aba, force = p.robot.model, p.robot.data, pin.aba, self._force
+            inv = np.arange(n) if p.permutation is None else p.permutation[0]
+
+            def fast(
+                t: float, x: FloatArray, q: FloatArray, v: FloatArray, out: FloatArray
+            ) -> None:
+                out[:] = aba(model, data, q, v, force)
+
+            self.fast = rk4_step(n, np.concatenate([inv, n + inv]), fast)
         self.hold(loop.held_tau)
-
-    def _fast_applies(self) -> bool:
-        loop, p = self.loop, self.loop.plant
-        return (
-            p.direct_aba
-            and p.D is None
-            and p.disturbance_function is None
-            and loop.n_aux == 0
-            and loop.dim == 2 * loop.n
-        )
-
-    def _make_fast(self) -> _Step:
-        loop, p = self.loop, self.loop.plant
-        n, model, data, aba, force = loop.n, p.robot.model, p.robot.data, pin.aba, self._force
-        inv = np.arange(n) if p.permutation is None else p.permutation[0]
-
-        def field(t: float, x: FloatArray, q: FloatArray, v: FloatArray, out: FloatArray) -> None:
-            out[:] = aba(model, data, q, v, force)
-
-        return rk4_step(n, np.concatenate([inv, n + inv]), field)
 
     def hold(self, tau: FloatArray) -> None:
         """The torque held over the next tick, as the fast step's generalised force in
@@ -210,7 +188,7 @@ class _FixedStep:
         if self.fast is None:
             return
         p = self.loop.plant
-        force = tau if p.limits is None else p.saturate(tau)
+        force = p.saturate(tau)
         if p.disturbance_constant is not None:
             force = force + p.disturbance_constant
         self._force[self._actuated] = force
@@ -225,16 +203,11 @@ class _FixedStep:
             # a non-finite step: redo it on the general vector field, which names the cause
         return self.general(t, x, h)
 
-    def _event(
-        self, ta: float, xa: FloatArray, tb: float, xb: FloatArray, big: float
-    ) -> Stop | None:
+    def _event(self, ta: float, xa: FloatArray, tb: float, big: float) -> Stop | None:
         """The crossing of the divergence bound max |x[:2n]| = max_state_norm in the step."""
         loop = self.loop
-        last = self._last
-        ga = last[1] if last is not None and last[0] is xa else loop.norm_event(ta, xa)
         gb = loop.opts.max_state_norm - big
-        self._last = (xb, gb)
-        if not (ga > 0 and gb <= 0):
+        if gb > 0 or not loop.norm_event(ta, xa) > 0:
             return None
         from scipy.optimize import brentq
 
@@ -244,12 +217,6 @@ class _FixedStep:
         root = tb if gb == 0 else float(brentq(g, ta, tb, xtol=1e-14, rtol=_RTOL))
         return Stop("diverged", root, self.step(ta, xa, root - ta)[0], "")
 
-    def _failed(self, ta: float, xa: FloatArray) -> Stop:
-        mon = self.loop.monitor
-        bad_x = mon.bad_x if mon.bad_x is not None else xa
-        what = mon.bad_what or "the integrated state"
-        return Stop(mon.bad_status, mon.bad_t, bad_x, what, ta, xa.copy())
-
     def integrate(
         self, t0: float, x: FloatArray, t1: float, t_out: FloatArray
     ) -> tuple[Stop | None, FloatArray]:
@@ -258,15 +225,18 @@ class _FixedStep:
         h = (t1 - t0) / n_steps
         k_out = 0
         for j in range(n_steps):
-            if self.budget <= 0:
+            if self.loop.monitor.steps_left <= 0:
                 return budget_spent(self.loop.opts.max_steps, t0 + j * h, x), x
-            self.budget -= 1
+            self.loop.monitor.steps_left -= 1
             ta = t0 + j * h
             tb = t1 if j == n_steps - 1 else t0 + (j + 1) * h
             xb, big = self.step(ta, x, tb - ta)
-            if not finite(xb):
-                return self._failed(ta, x), x
-            stop = self._event(ta, x, tb, xb, big)
+            if not finite(xb):  # the cause named by the general vector field, else the state
+                mon = self.loop.monitor
+                bad = x if mon.bad_x is None else mon.bad_x
+                what = mon.bad_what or "the integrated state"
+                return Stop(mon.bad_status, mon.bad_t, bad, what, ta, x.copy()), x
+            stop = self._event(ta, x, tb, big)
             t_hi = tb if stop is None else stop.t
             while k_out < t_out.size and t_out[k_out] <= t_hi:
                 ts = float(t_out[k_out])
@@ -303,18 +273,14 @@ def march(
         tick_set = set(ticks)
         edges = sorted({ta, *ticks})
         ends = [*edges[1:], tb]
-        k_ends = np.searchsorted(inner, ends, side="left").tolist()
-        k0 = 0
+        k_lo = np.searchsorted(inner, edges, side="right").tolist()
+        k_hi = np.searchsorted(inner, ends, side="left").tolist()
         for j, te in enumerate(edges):
             if te in tick_set:
                 tick(te, x)
             if j == 0 or te in grid_set:
                 record(te, x)
-            k1 = k_ends[j]
-            while k0 < k1 and inner[k0] <= te:
-                k0 += 1
-            stop, x = integrate(te, x, ends[j], inner[k0:k1])
-            k0 = k1
+            stop, x = integrate(te, x, ends[j], inner[k_lo[j] : k_hi[j]])
             if stop is not None:
                 return stop, x
         record(tb, x)
