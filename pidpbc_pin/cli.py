@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import logging
 import math
@@ -130,14 +131,8 @@ PROGRESS_FORMAT = "{desc} [{bar:30}] {percentage:3.0f}% t = {n:.2f} / {total:g} 
 #: (columns, rows) of the progress bar's terminal when it reports none.
 TERMINAL_SIZE = (80, 24)
 #: Logging levels of -v/-q: the count of -v minus the count of -q, clamped to [-2, 2],
-#: indexes this.
-VERBOSITY_LEVELS = {
-    -2: logging.ERROR,
-    -1: logging.WARNING,
-    0: logging.WARNING,
-    1: logging.INFO,
-    2: logging.DEBUG,
-}
+#: plus 2 indexes this.
+VERBOSITY_LEVELS = (logging.ERROR, logging.WARNING, logging.WARNING, logging.INFO, logging.DEBUG)
 #: Help of ``--actuated`` (check, tune, simulate, equilibria).
 ACTUATED_HELP = "actuated joints (default: the URDF's <transmission> elements)"
 #: The exit statuses, as ``pidpbc --help`` lists them.
@@ -218,7 +213,7 @@ def _terminal_size() -> dict[str, int]:
 
 def _progress(args: argparse.Namespace) -> bool:
     """``progress=`` of the library's long calls: on, unless -q, when stderr is a terminal."""
-    return not getattr(args, "quiet", 0) and _stderr_is_a_terminal()
+    return not args.quiet and _stderr_is_a_terminal()
 
 
 class _Handler(logging.Handler):
@@ -239,11 +234,9 @@ class _Handler(logging.Handler):
 def _logging(args: argparse.Namespace) -> Iterator[None]:
     """The "pidpbc_pin" logger at the level of -v/-q while a command runs (WARNING by
     default; -v INFO, -vv DEBUG; -qq ERROR), its records on stderr; restored after."""
-    level = max(-2, min(2, getattr(args, "verbose", 0) - getattr(args, "quiet", 0)))
     logger = logging.getLogger("pidpbc_pin")
-    saved = logger.level
-    handler = _Handler()
-    logger.setLevel(VERBOSITY_LEVELS[level])
+    saved, handler = logger.level, _Handler()
+    logger.setLevel(VERBOSITY_LEVELS[max(0, min(4, 2 + args.verbose - args.quiet))])
     logger.addHandler(handler)
     try:
         yield
@@ -252,9 +245,10 @@ def _logging(args: argparse.Namespace) -> Iterator[None]:
         logger.setLevel(saved)
 
 
-def _load_robot(
-    urdf: str, actuated: Sequence[str] | None, inertia_check: str = INERTIA_CHECKS[0]
-) -> Robot:
+def _load_robot(args: argparse.Namespace) -> Robot:
+    """``URDF``, ``--actuated`` and ``--inertia-check``: a bundled model (re-actuated when
+    asked), or a file (its load notes on stderr)."""
+    urdf, actuated = args.urdf, args.actuated
     bundled = models.bundled_models()
     if urdf in bundled and not os.path.exists(urdf):
         robot = models.load_model(urdf)
@@ -273,7 +267,7 @@ def _load_robot(
             f"URDF file not found: {urdf!r} ({what}); it is not the name of a bundled model "
             "either: " + ", ".join(bundled)
         )
-    robot = Robot.from_urdf(urdf, actuated, inertia_check=inertia_check)
+    robot = Robot.from_urdf(urdf, actuated, inertia_check=args.inertia_check)
     for note in robot.load_notes:  # what loading changed (namespace, world link...)
         print(f"pidpbc: note: {note}", file=sys.stderr)
     return robot
@@ -384,14 +378,13 @@ def _resolved_q_star(args: argparse.Namespace, robot: Robot) -> np.ndarray:
     return np.array(picked.q_star)
 
 
-def _write_outputs(traj: Trajectory, out: Path, stem: str, progress: bool) -> list[Path]:
+def _write_outputs(traj: Trajectory, out: Path, stem: str) -> list[Path]:
     """The trajectory (NPZ and CSV) first, then the plots (PNG) and the HTML animation.
 
     Every file goes to a temporary name and is renamed when complete, so an interrupted run
     leaves no truncated file. A figure or animation that cannot be made (missing meshes,
     no meshcat) is reported on one line of stderr; the data written stay.
     """
-    out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     for suffix, write in ((".npz", traj.save_npz), (".csv", traj.to_csv)):
         path = out / f"{stem}{suffix}"
@@ -447,7 +440,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         return _check_all_actuations(args)
     if args.max_actuated is not None:
         raise _Usage("--max-actuated goes with --all-actuations")
-    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
+    robot = _load_robot(args)
     report = check_assumptions(robot, samples=args.samples, seed=args.seed, tolerance=args.tol)
     ida, line = ida_verdict(robot, samples=args.samples, seed=args.seed)
     if args.json:
@@ -510,31 +503,26 @@ def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]]
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
+    robot = _load_robot(args)
     q_star = _resolved_q_star(args, robot)
-    if args.method == "idapbc":
-        return _tune_idapbc(args, robot, q_star)
     try:
-        res = tuning.tune_gains(
-            robot,
-            q_star,
-            domain=_parse_domain(args.domain),
-            objective=args.objective,
-            cancel_potential=not args.no_cancel,
-            samples=args.samples,
-            seed=args.seed,
-            maxiter=args.maxiter,
-            progress=_progress(args),
-        )
+        res = _tuned(args, robot, q_star)
     except GainError as exc:
         print(f"pidpbc: no gains: {exc}", file=sys.stderr)
         return EXIT_NOT_IN_CLASS
-    assert not isinstance(res, IdaTuningResult)  # method "pidpbc"
+    if res is None:
+        return EXIT_NOT_IN_CLASS
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
         return EXIT_OK
     print(res)
     print()
+    if isinstance(res, IdaTuningResult):
+        print(
+            f"simulate: pidpbc simulate ... --method idapbc --seed {res.seed} (it tunes with the "
+            "objective region)"
+        )
+        return EXIT_OK
     lo, hi = res.domain
     box = " ".join(
         f"{c}={float(a)!r}:{float(b)!r}"
@@ -550,75 +538,95 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _ida_tuned(
+def _tuned(
     args: argparse.Namespace, robot: Robot, q_star: np.ndarray
-) -> IdaTuningResult | None:
-    """check -> tune of ``--method idapbc``; None (the failed condition on stderr) when
-    the IDA-PBC conditions fail at q*."""
-    if args.no_cancel:
-        raise _Usage("--no-cancel is a PID-PBC option (Prop. 4): drop it with --method idapbc")
-    rep, line = ida_verdict(robot, q_star, samples=64, seed=0)
-    if rep is None or not rep.holds:
-        print(f"pidpbc: IDA-PBC does not apply at q*: {line}", file=sys.stderr)
-        return None
-    res = tuning.tune_gains(
+) -> tuning.TuningResult | IdaTuningResult | None:
+    """:func:`~pidpbc_pin.tune_gains` with the options of ``tune`` (``simulate --method
+    idapbc``: their defaults, objective region). ``--method idapbc`` checks the IDA-PBC
+    conditions at q* first: None (the failed condition on stderr) when they fail."""
+    ida = args.method == "idapbc"
+    if ida:
+        if args.no_cancel:
+            raise _Usage("--no-cancel is a PID-PBC option (Prop. 4): drop it with --method idapbc")
+        rep, line = ida_verdict(robot, q_star, samples=64, seed=0)
+        if rep is None or not rep.holds:
+            print(f"pidpbc: IDA-PBC does not apply at q*: {line}", file=sys.stderr)
+            return None
+    return tuning.tune_gains(
         robot,
         q_star,
         domain=_parse_domain(getattr(args, "domain", None)),
+        objective=getattr(args, "objective", "region"),
+        cancel_potential=not args.no_cancel,
         samples=getattr(args, "samples", DEFAULT_SAMPLES),
         seed=args.seed,
         maxiter=getattr(args, "maxiter", DEFAULT_MAXITER),
-        objective=getattr(args, "objective", "region"),
-        method="idapbc",
+        progress=_progress(args) and not ida,  # the IDA-PBC's search counts no steps
+        method=args.method,
     )
-    assert isinstance(res, IdaTuningResult)
-    return res
-
-
-def _tune_idapbc(args: argparse.Namespace, robot: Robot, q_star: np.ndarray) -> int:
-    """``pidpbc tune --method idapbc``: the IDA-PBC's free parameters (check -> tune)."""
-    res = _ida_tuned(args, robot, q_star)
-    if res is None:
-        return EXIT_NOT_IN_CLASS
-    if args.json:
-        print(json.dumps(res.to_dict(), indent=2))
-        return EXIT_OK
-    print(res)
-    print()
-    print(
-        f"simulate: pidpbc simulate ... --method idapbc --seed {res.seed} (it tunes with the "
-        "objective region)"
-    )
-    return EXIT_OK
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
-    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
-    if args.method == "idapbc":
-        if args.gains is not None or args.filtered:
-            raise _Usage(
-                "--gains and --filtered are PID-PBC options: drop them with --method idapbc"
-            )
-        res = _ida_tuned(args, robot, _resolved_q_star(args, robot))
-        if res is None:
-            return EXIT_NOT_IN_CLASS
-        print(
-            f"{robot.name}: IDA-PBC tuned (seed {res.seed}): decay rate {res.decay_rate:.4g} "
-            f"1/s, q_r = {robot.coordinate_names[res.controller.r]} in "
-            f"[{res.controller.interval[0]:.4g}, {res.controller.interval[1]:.4g}]",
-            file=sys.stderr if args.json else None,
-        )
-        return _run_and_write(args, robot, res.controller, res.controller.q_star)
-    if args.gains is None:
+    """``pidpbc simulate``: the inputs checked (and the output directory made) first, then
+    the controller (``--gains``, or tuned with ``--method idapbc``), the run, its files and
+    its summary."""
+    robot = _load_robot(args)
+    ida = args.method == "idapbc"
+    if ida and (args.gains is not None or args.filtered):
+        raise _Usage("--gains and --filtered are PID-PBC options: drop them with --method idapbc")
+    if not ida and args.gains is None:
         raise _Usage(
             "the following arguments are required: --gains (or --method idapbc, which tunes "
             "its own)"
         )
-    gains = _parse_gains(args.gains)
+    gains = None if ida else _parse_gains(args.gains)
     out = _output_dir(args.out)
-    q_star, guess = _q_star(args.q_star, robot, args.near)
-    q0_given = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
+    q0 = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
     v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
+    setpoints = [(t_s, _vector(q, robot.n, "--setpoint q*")) for t_s, *q in args.setpoint or []]
+    note = sys.stderr if args.json else None
+    ctrl: PIDPBC | IDAPBC
+    if gains is None:
+        res = _tuned(args, robot, _resolved_q_star(args, robot))
+        if res is None:
+            return EXIT_NOT_IN_CLASS
+        assert isinstance(res, IdaTuningResult)
+        ctrl = res.controller
+        print(
+            f"{robot.name}: IDA-PBC tuned (seed {res.seed}): decay rate {res.decay_rate:.4g} "
+            f"1/s, q_r = {robot.coordinate_names[ctrl.r]} in "
+            f"[{ctrl.interval[0]:.4g}, {ctrl.interval[1]:.4g}]",
+            file=note,
+        )
+    else:
+        ctrl = _pidpbc(args, robot, gains, note)
+    with _Progress("simulate", not args.quiet) as progress:
+        traj = simulate(
+            ctrl,
+            np.array(ctrl.q_star) if q0 is None else q0,
+            v0,
+            t_final=args.t_final,
+            setpoints=setpoints,
+            feedback=Feedback(control_period=args.control_period),
+            progress=progress,
+        )
+    files = _write_outputs(traj, out, robot.name)
+    code = EXIT_OK if traj.converged else EXIT_NOT_CONVERGED
+    if args.json:
+        print(json.dumps(_simulate_json(traj, files, args.t_final, code), indent=2))
+        return code
+    print(f"{robot.name}: {_summary(traj)}")
+    if traj.message:
+        print(traj.message)
+    for f in files:
+        print(f"wrote {f}")
+    return code
+
+
+def _pidpbc(args: argparse.Namespace, robot: Robot, gains: Gains, note: Any) -> PIDPBC:
+    """The PID-PBC of ``simulate``: its gains' warning on one line of stderr, the pick of
+    ``--q-star nearest`` printed on ``note``."""
+    q_star, guess = _q_star(args.q_star, robot, args.near)
     kw: dict[str, Any] = {"derivative_filter": tuple(args.filtered)} if args.filtered else {}
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", GainWarning)
@@ -639,58 +647,16 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if isinstance(q_star, str):
-        print(f"{robot.name}: {ctrl.equilibrium_note}", file=sys.stderr if args.json else None)
-    return _run_and_write(args, robot, ctrl, ctrl.q_star, q0_given, v0, out)
-
-
-def _run_and_write(
-    args: argparse.Namespace,
-    robot: Robot,
-    ctrl: PIDPBC | IDAPBC,
-    q_star: np.ndarray,
-    q0_given: np.ndarray | None = None,
-    v0: np.ndarray | None = None,
-    out: Path | None = None,
-) -> int:
-    """The run of ``pidpbc simulate`` from --q0, --v0, its files and its summary."""
-    if out is None:
-        out = _output_dir(args.out)
-        q0_given = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
-        v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
-    assert v0 is not None
-    q0 = np.array(q_star) if q0_given is None else q0_given
-    setpoints = []
-    for spec in args.setpoint or []:
-        t_s, *rest = spec
-        setpoints.append((t_s, _vector(rest, robot.n, "--setpoint q*")))
-    with _Progress("simulate", not args.quiet) as progress:
-        traj = simulate(
-            ctrl,
-            q0,
-            v0,
-            t_final=args.t_final,
-            setpoints=setpoints,
-            feedback=Feedback(control_period=args.control_period),
-            progress=progress,
-        )
-    files = _write_outputs(traj, out, robot.name, not args.quiet)
-    code = EXIT_OK if traj.converged else EXIT_NOT_CONVERGED
-    if args.json:
-        print(json.dumps(_simulate_json(traj, files, args.t_final, code), indent=2))
-        return code
-    print(f"{robot.name}: {_summary(traj)}")
-    if traj.message:
-        print(traj.message)
-    for f in files:
-        print(f"wrote {f}")
-    return code
+        print(f"{robot.name}: {ctrl.equilibrium_note}", file=note)
+    return ctrl
 
 
 def _simulate_json(
     traj: Trajectory, files: Sequence[Path], t_final: float, code: int
 ) -> dict[str, Any]:
-    """``simulate --json``: the run's outcome as the two summary lines give it, and the
-    files written (JSON numbers; NaN and infinities as null)."""
+    """``simulate --json``: the run's outcome as the two summary lines give it (``convergence``:
+    the fields of :class:`~pidpbc_pin.simulation.trajectory.Convergence` and its ``reason``),
+    and the files written (JSON numbers; NaN and infinities as null)."""
     conv = traj.convergence()
     names = traj.coordinate_names
     return jsonable(
@@ -702,16 +668,7 @@ def _simulate_json(
             "success": traj.success,
             "message": traj.message,
             "converged": bool(traj.converged),
-            "convergence": {
-                "converged": conv.converged,
-                "reason": conv.reason,
-                "final_error": conv.final_error,
-                "final_velocity": conv.final_velocity,
-                "q_tol": conv.q_tol,
-                "v_tol": conv.v_tol,
-                "window": conv.window,
-                "settled_at": conv.settled_at,
-            },
+            "convergence": {**dataclasses.asdict(conv), "reason": conv.reason},
             "t_final": t_final,
             "t_end": traj.t_end,
             "q_star": traj.q_star[-1],
@@ -727,7 +684,7 @@ def _simulate_json(
 def _cmd_equilibria(args: argparse.Namespace) -> int:
     """``pidpbc equilibria``: the assignable equilibria and their type, or the one nearest to
     ``--near``."""
-    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
+    robot = _load_robot(args)
     q_a = None if args.q_a is None else _vector(args.q_a, robot.m, "--q-a")
     tol = DEFAULT_EQUILIBRIUM_TOLERANCE if args.equilibrium_tol is None else args.equilibrium_tol
     if args.near is not None:
@@ -782,7 +739,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
             print(f"   {traj.message}")
         if not traj.converged:
             status = EXIT_NOT_CONVERGED
-        for f in _write_outputs(traj, out, stem, not args.quiet):
+        for f in _write_outputs(traj, out, stem):
             print(f"   wrote {f}")
     return status
 
@@ -805,9 +762,19 @@ def _tolerance(text: str) -> float:
     return value
 
 
-#: The arguments that several sub-commands share, by their first name: ``add_argument``'s
-#: keywords (a sub-command may override one, a help text).
-_SHARED: dict[str, dict[str, Any]] = {
+def _count(default: int, what: str) -> dict[str, Any]:
+    """An integer option, its default in its help."""
+    return {"type": int, "default": default, "help": f"{what} ({default})"}
+
+
+def _numbers(metavar: str, what: str, **more: Any) -> dict[str, Any]:
+    """An option of one or more numbers (``more``: further ``add_argument`` keywords)."""
+    return {"nargs": "+", "type": float, "metavar": metavar, "help": what, **more}
+
+
+#: Every argument of the sub-commands, by its first name: ``add_argument``'s keywords (a
+#: sub-command of :data:`_COMMANDS` may give its own help text).
+_ARGS: dict[str, dict[str, Any]] = {
     "urdf": {"help": "URDF file, or the name of a bundled model"},
     "--actuated": {"nargs": "+", "metavar": "J", "help": ACTUATED_HELP},
     "--q-star": {
@@ -817,23 +784,13 @@ _SHARED: dict[str, dict[str, Any]] = {
         "help": "equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
         "equilibrium nearest to q = 0 (or to --near)",
     },
-    "--near": {
-        "nargs": "+",
-        "type": float,
-        "metavar": "Q",
-        "help": "with --q-star nearest: the guess, n numbers or the unactuated ones "
-        "(e.g. --near 3.14 0 for a pendulum's upright state)",
-    },
-    "--samples": {
-        "type": int,
-        "default": DEFAULT_SAMPLES,
-        "help": f"sampled configurations ({DEFAULT_SAMPLES})",
-    },
-    "--seed": {
-        "type": int,
-        "default": DEFAULT_SEED,
-        "help": f"seed of the samples ({DEFAULT_SEED})",
-    },
+    "--near": _numbers(
+        "Q",
+        "with --q-star nearest: the guess, n numbers or the unactuated ones (e.g. --near "
+        "3.14 0 for a pendulum's upright state)",
+    ),
+    "--samples": _count(DEFAULT_SAMPLES, "sampled configurations"),
+    "--seed": _count(DEFAULT_SEED, "seed of the samples"),
     "--tol": {"type": _tolerance, "metavar": "RTOL"},
     "--equilibrium-tol": {
         "type": _tolerance,
@@ -841,12 +798,7 @@ _SHARED: dict[str, dict[str, Any]] = {
         "help": "relative tolerance on grad V_u(q_u*) = 0 (default "
         f"{_short(DEFAULT_EQUILIBRIUM_TOLERANCE)})",
     },
-    "--method": {
-        "choices": tuning.METHODS,
-        "default": tuning.METHODS[0],
-        "help": "pidpbc (default) or idapbc: total energy shaping (pp.IDAPBC) for one "
-        "unactuated coordinate, its free parameters tuned (seeded)",
-    },
+    "--method": {"choices": tuning.METHODS, "default": tuning.METHODS[0]},
     "--no-cancel": {"action": "store_true", "help": "do not cancel V_a (Prop. 4; needs A8)"},
     "--inertia-check": {
         "choices": INERTIA_CHECKS,
@@ -854,6 +806,58 @@ _SHARED: dict[str, dict[str, Any]] = {
         "help": "a moving link's non-physical inertia (triangle inequality, indefinite): "
         "error, or load it with a warning (planar models with unused axes) or a note",
     },
+    "--json": {"action": "store_true"},
+    "--all-actuations": {
+        "action": "store_true",
+        "help": f"check every admissible set of actuated joints (at most {MAX_SUBSETS})",
+    },
+    "--max-actuated": {
+        "type": int,
+        "metavar": "K",
+        "help": "with --all-actuations: largest number of actuated joints (n - 1)",
+    },
+    "--domain": {
+        "nargs": "+",
+        "metavar": "J=LO:HI",
+        "help": "box where A5 and A7 must hold, per joint (default: found, the largest box "
+        "around q* within the joint limits where gains exist, halved on the sides A5 or A7 "
+        "stop)",
+    },
+    "--objective": {
+        "choices": ("decay", "region"),
+        "default": "decay",
+        "help": "maximise the decay rate (default) or the certified region",
+    },
+    "--maxiter": _count(DEFAULT_MAXITER, "generations of the search"),
+    "--gains": {
+        "help": "ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. (ke, ka, ku required; KP and KI "
+        "default to 1, KD to 0; 'pidpbc tune' prints such a line); required with "
+        "--method pidpbc"
+    },
+    "--q0": _numbers("Q", "initial q (default q*)"),
+    "--v0": _numbers("V", "initial qdot (default 0)"),
+    "--t-final": {
+        "type": float,
+        "default": DEFAULT_T_FINAL,
+        "help": f"duration [s] ({DEFAULT_T_FINAL:g})",
+    },
+    "--setpoint": _numbers(
+        "X", "T Q1 .. Qn: new q* from time T [s] on (repeatable)", action="append"
+    ),
+    "--filtered": {
+        "nargs": 2,
+        "type": float,
+        "metavar": ("A", "B"),
+        "help": "filtered derivative of eq. (17) [appdif] with constants a, b [1/s]",
+    },
+    "--control-period": {
+        "type": float,
+        "metavar": "DT",
+        "help": "sampled-data control period [s] (default: continuous control)",
+    },
+    "--out": {"required": True, "help": "output directory"},
+    "--q-a": _numbers("Q", "q_a* of the list (0)"),
+    "--starts": _count(DEFAULT_STARTS, "starts of the multi-start root find"),
     # -v/-q: the level of the library's log records on stderr (``logging``), and the
     # progress bars (shown on a terminal unless -q)
     "-v": {
@@ -868,19 +872,84 @@ _SHARED: dict[str, dict[str, Any]] = {
         "help": "no progress bar; -qq also no warnings (errors only)",
     },
 }
-#: The long names of the short options of :data:`_SHARED`.
+#: The long names of the short options of :data:`_ARGS`.
 _LONG_NAMES = {"-v": "--verbose", "-q": "--quiet"}
-
-
-def _shared(parser: argparse.ArgumentParser, key: str, **overrides: Any) -> None:
-    """Add the shared argument ``key`` of :data:`_SHARED` to ``parser``."""
-    names = (key, _LONG_NAMES[key]) if key in _LONG_NAMES else (key,)
-    parser.add_argument(*names, **{**_SHARED[key], **overrides})
+#: The sub-commands (each runs ``_cmd_<name>``): ``add_parser``'s keywords, their arguments
+#: (keys of :data:`_ARGS`) in the order of their help, and their own help text (or
+#: keywords) of some.
+_COMMANDS: dict[str, tuple[dict[str, Any], str, dict[str, Any]]] = {
+    "check": (
+        {"help": "test assumptions A1-A4, A6, A8, A9 on a URDF (and IDA-PBC's)"},
+        "urdf --actuated --samples --seed --json --tol --all-actuations --max-actuated "
+        "--inertia-check -v -q",
+        {
+            "--json": "print the report as JSON",
+            "--tol": "relative tolerance of the identities A2-A4, A6, A8 (default "
+            f"{_short(DEFAULT_TOLERANCE)}; CAD exports with centres of mass microns off their "
+            f"axes need about {_short(CAD_TOLERANCE)})",
+        },
+    ),
+    "tune": (
+        {"help": "tune PID-PBC gains (A5, A7 on a domain, max decay rate), or IDA-PBC's"},
+        "urdf --actuated --q-star --near --domain --objective --no-cancel --method --samples "
+        "--seed --maxiter --json --inertia-check -v -q",
+        {
+            "--method": "pidpbc (default) or idapbc: total energy shaping (pp.IDAPBC) for one "
+            "unactuated coordinate, its free parameters tuned (seeded)",
+            "--seed": f"seed of the samples and search ({DEFAULT_SEED})",
+            "--json": "print the result as JSON",
+        },
+    ),
+    "simulate": (
+        {
+            "help": "simulate the PID-PBC (or IDA-PBC) and write plots, HTML, data",
+            "epilog": "exit status: 0 when the run converged: max |q - q*| <= "
+            f"{_short(CONVERGENCE_Q_TOL)} [rad, m] and max |qdot| <= "
+            f"{_short(CONVERGENCE_V_TOL)} [rad/s, m/s] over the last {SETTLE_FRACTION:.0%} of "
+            "the last set point's stretch; 1 when it did not ('did not converge' with the "
+            "final error and the tolerance: it stopped early, or reached --t-final too far "
+            "from q*), or the robot is outside the class; 2 bad input; 130 interrupted. The "
+            "files are written in every case.",
+        },
+        "urdf --actuated --gains --q-star --near --tol --equilibrium-tol --q0 --v0 --t-final "
+        "--setpoint --no-cancel --filtered --control-period --out --json --method --seed -v -q "
+        "--inertia-check",
+        {
+            "--tol": f"relative tolerance of the class check (default {_short(DEFAULT_TOLERANCE)})",
+            "--json": "print a JSON summary on stdout (status, converged, final error, "
+            "settling time, files written) instead of the text",
+            "--method": "pidpbc (default, with --gains) or idapbc: check -> tune (seeded, "
+            "--seed) -> simulate an IDA-PBC (pp.IDAPBC)",
+            "--seed": f"with --method idapbc: seed of its tuning ({DEFAULT_SEED})",
+        },
+    ),
+    "equilibria": (
+        {"help": "list the assignable equilibria q* and their type (hanging, upright)"},
+        "urdf --actuated --inertia-check --q-a --near --equilibrium-tol --starts --json -v -q",
+        {
+            "--near": "print only the equilibrium nearest to this q (n numbers, or the "
+            "unactuated ones)",
+            "--json": "print the list as JSON",
+        },
+    ),
+    "demo": (
+        {
+            "help": "the paper's Sec. 6.2 example end to end",
+            "epilog": "exit status: 0 when both runs (Prop. 3 and Prop. 4) converged (as for "
+            "'pidpbc simulate'), 1 when one did not, 2 bad input, 130 interrupted.",
+        },
+        "--out --samples -v -q",
+        {
+            "--out": {"required": False, "default": "out", "help": "output directory (out/)"},
+            "--samples": f"samples for the checks ({DEFAULT_SAMPLES})",
+        },
+    ),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``pidpbc`` parser: one sub-command a builder (``check``, ``tune``, ``simulate``,
-    ``equilibria``, ``demo``)."""
+    """The ``pidpbc`` parser: the sub-commands of :data:`_COMMANDS` (``check``, ``tune``,
+    ``simulate``, ``equilibria``, ``demo``)."""
     p = _Parser(
         prog="pidpbc",
         description="PID passivity-based control of underactuated robots\n"
@@ -895,190 +964,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="print the version of pidpbc_pin and exit",
     )
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for add in (_add_check, _add_tune, _add_simulate, _add_equilibria, _add_demo):
-        add(sub)
+    for name, (options, arguments, helps) in _COMMANDS.items():
+        c = sub.add_parser(name, **options)
+        for key in arguments.split():
+            names = (key, _LONG_NAMES[key]) if key in _LONG_NAMES else (key,)
+            own = helps.get(key, {})
+            kw: dict[str, Any] = _ARGS[key] | ({"help": own} if isinstance(own, str) else own)
+            c.add_argument(*names, **kw)
+        c.set_defaults(func=globals()[f"_cmd_{name}"])  # looked up on each call
     return p
-
-
-def _add_check(sub: Any) -> None:
-    """``pidpbc check``: the class check A1-A4, A6, A8, A9 (or every actuation)."""
-    c = sub.add_parser("check", help="test assumptions A1-A4, A6, A8, A9 on a URDF (and IDA-PBC's)")
-    for key in ("urdf", "--actuated", "--samples", "--seed"):
-        _shared(c, key)
-    c.add_argument("--json", action="store_true", help="print the report as JSON")
-    _shared(
-        c,
-        "--tol",
-        help="relative tolerance of the identities A2-A4, A6, A8 (default "
-        f"{_short(DEFAULT_TOLERANCE)}; CAD exports with centres of mass microns off their axes "
-        f"need about {_short(CAD_TOLERANCE)})",
-    )
-    c.add_argument(
-        "--all-actuations",
-        action="store_true",
-        help=f"check every admissible set of actuated joints (at most {MAX_SUBSETS})",
-    )
-    c.add_argument(
-        "--max-actuated",
-        type=int,
-        metavar="K",
-        help="with --all-actuations: largest number of actuated joints (n - 1)",
-    )
-    for key in ("--inertia-check", "-v", "-q"):
-        _shared(c, key)
-    c.set_defaults(func=_cmd_check)
-
-
-def _add_tune(sub: Any) -> None:
-    """``pidpbc tune``: gains meeting A5 and A7 on a domain, best decay rate or region."""
-    t = sub.add_parser(
-        "tune",
-        help="tune PID-PBC gains (A5, A7 on a domain, max decay rate), or IDA-PBC's",
-    )
-    for key in ("urdf", "--actuated", "--q-star", "--near"):
-        _shared(t, key)
-    t.add_argument(
-        "--domain",
-        nargs="+",
-        metavar="J=LO:HI",
-        help="box where A5 and A7 must hold, per joint (default: found, the largest box "
-        "around q* within the joint limits where gains exist, halved on the sides A5 or A7 "
-        "stop)",
-    )
-    t.add_argument(
-        "--objective",
-        choices=("decay", "region"),
-        default="decay",
-        help="maximise the decay rate (default) or the certified region",
-    )
-    _shared(t, "--no-cancel")
-    _shared(t, "--method")
-    _shared(t, "--samples")
-    _shared(t, "--seed", help=f"seed of the samples and search ({DEFAULT_SEED})")
-    t.add_argument(
-        "--maxiter",
-        type=int,
-        default=DEFAULT_MAXITER,
-        help=f"generations of the search ({DEFAULT_MAXITER})",
-    )
-    t.add_argument("--json", action="store_true", help="print the result as JSON")
-    for key in ("--inertia-check", "-v", "-q"):
-        _shared(t, key)
-    t.set_defaults(func=_cmd_tune)
-
-
-def _add_simulate(sub: Any) -> None:
-    """``pidpbc simulate``: the closed loop, written as data, plots and an HTML animation."""
-    s = sub.add_parser(
-        "simulate",
-        help="simulate the PID-PBC (or IDA-PBC) and write plots, HTML, data",
-        epilog="exit status: 0 when the run converged: max |q - q*| <= "
-        f"{_short(CONVERGENCE_Q_TOL)} [rad, m] and max |qdot| <= {_short(CONVERGENCE_V_TOL)} "
-        f"[rad/s, m/s] over the last {SETTLE_FRACTION:.0%} of the last set point's stretch; "
-        "1 when it did not ('did not converge' with the final error and the tolerance: it "
-        "stopped early, or reached --t-final too far from q*), or the robot is outside the "
-        "class; 2 bad input; 130 interrupted. The files are written in every case.",
-    )
-    _shared(s, "urdf")
-    _shared(s, "--actuated")
-    s.add_argument(
-        "--gains",
-        help="ke=..,ka=..,ku=..,KP=..,KI=..,KD=.. (ke, ka, ku required; KP and KI "
-        "default to 1, KD to 0; 'pidpbc tune' prints such a line); required with "
-        "--method pidpbc",
-    )
-    _shared(s, "--q-star")
-    _shared(s, "--near")
-    _shared(
-        s,
-        "--tol",
-        help=f"relative tolerance of the class check (default {_short(DEFAULT_TOLERANCE)})",
-    )
-    _shared(s, "--equilibrium-tol")
-    s.add_argument("--q0", nargs="+", type=float, metavar="Q", help="initial q (default q*)")
-    s.add_argument("--v0", nargs="+", type=float, metavar="V", help="initial qdot (default 0)")
-    s.add_argument(
-        "--t-final",
-        type=float,
-        default=DEFAULT_T_FINAL,
-        help=f"duration [s] ({DEFAULT_T_FINAL:g})",
-    )
-    s.add_argument(
-        "--setpoint",
-        nargs="+",
-        type=float,
-        action="append",
-        metavar="X",
-        help="T Q1 .. Qn: new q* from time T [s] on (repeatable)",
-    )
-    _shared(s, "--no-cancel")
-    s.add_argument(
-        "--filtered",
-        nargs=2,
-        type=float,
-        metavar=("A", "B"),
-        help="filtered derivative of eq. (17) [appdif] with constants a, b [1/s]",
-    )
-    s.add_argument(
-        "--control-period",
-        type=float,
-        metavar="DT",
-        help="sampled-data control period [s] (default: continuous control)",
-    )
-    s.add_argument("--out", required=True, help="output directory")
-    s.add_argument(
-        "--json",
-        action="store_true",
-        help="print a JSON summary on stdout (status, converged, final error, settling "
-        "time, files written) instead of the text",
-    )
-    _shared(s, "--method", help="pidpbc (default, with --gains) or idapbc: check -> tune "
-            "(seeded, --seed) -> simulate an IDA-PBC (pp.IDAPBC)")  # fmt: skip
-    _shared(s, "--seed", help=f"with --method idapbc: seed of its tuning ({DEFAULT_SEED})")
-    for key in ("-v", "-q", "--inertia-check"):
-        _shared(s, key)
-    s.set_defaults(func=_cmd_simulate)
-
-
-def _add_equilibria(sub: Any) -> None:
-    """``pidpbc equilibria``: the assignable equilibria (grad V_u(q_u*) = 0) and their type."""
-    e = sub.add_parser(
-        "equilibria", help="list the assignable equilibria q* and their type (hanging, upright)"
-    )
-    for key in ("urdf", "--actuated", "--inertia-check"):
-        _shared(e, key)
-    e.add_argument("--q-a", nargs="+", type=float, metavar="Q", help="q_a* of the list (0)")
-    _shared(
-        e,
-        "--near",
-        help="print only the equilibrium nearest to this q (n numbers, or the unactuated ones)",
-    )
-    _shared(e, "--equilibrium-tol")
-    e.add_argument(
-        "--starts",
-        type=int,
-        default=DEFAULT_STARTS,
-        help=f"starts of the multi-start root find ({DEFAULT_STARTS})",
-    )
-    e.add_argument("--json", action="store_true", help="print the list as JSON")
-    _shared(e, "-v")
-    _shared(e, "-q")
-    e.set_defaults(func=_cmd_equilibria)
-
-
-def _add_demo(sub: Any) -> None:
-    """``pidpbc demo``: the paper's Sec. 6.2 example end to end."""
-    d = sub.add_parser(
-        "demo",
-        help="the paper's Sec. 6.2 example end to end",
-        epilog="exit status: 0 when both runs (Prop. 3 and Prop. 4) converged (as for "
-        "'pidpbc simulate'), 1 when one did not, 2 bad input, 130 interrupted.",
-    )
-    d.add_argument("--out", default="out", help="output directory (out/)")
-    _shared(d, "--samples", help=f"samples for the checks ({DEFAULT_SAMPLES})")
-    _shared(d, "-v")
-    _shared(d, "-q")
-    d.set_defaults(func=_cmd_demo)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
