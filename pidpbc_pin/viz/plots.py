@@ -89,12 +89,6 @@ def _figure(width: float, height: float) -> Figure:
     return Figure(figsize=(width, height), layout="constrained")
 
 
-def _subfigures(fig: Figure, ncol: int) -> list[SubFigure]:
-    """``ncol`` side-by-side sub-figures of ``fig``."""
-    subs = fig.subfigures(1, ncol)
-    return list(subs) if isinstance(subs, np.ndarray) else [subs]
-
-
 def _panels(
     axes: object, count: int, what: str, size: tuple[float, float], arg: str = "axes"
 ) -> tuple[Figure, list[Axes], bool]:
@@ -313,15 +307,13 @@ def _items(
                 f"trajectory {k} has (s, m) = ({other.s}, {other.m}); expected "
                 f"({layout.s}, {layout.m}) like trajectory 0"
             )
-    if len(trajs) == 1:
+    count = len(trajs)
+    if count == 1:
         return [_Item(trajs[0], labels[0] if labels else None, None)], layout
     from matplotlib import colormaps
 
-    cmap = colormaps["viridis" if len(trajs) > 10 else "tab10"]
-    colors = [
-        cmap(k / max(len(trajs) - 1, 1)) if len(trajs) > 10 else cmap(k) for k in range(len(trajs))
-    ]
-    count = len(trajs)
+    cmap = colormaps["viridis" if count > 10 else "tab10"]
+    colors = [cmap(k / (count - 1)) if count > 10 else cmap(k) for k in range(count)]
     names = [str(lb) for lb in labels] if labels is not None else [f"#{k}" for k in range(count)]
     for k, tr in enumerate(trajs):
         status = getattr(tr, "status", "success")
@@ -340,17 +332,12 @@ def _switch_indices(traj: TrajectoryLike) -> IntArray:
 
 def _draw_setpoints(ax: Axes, items: list[_Item], i: int, scale: float) -> None:
     """Dashed step lines of q*_i(t); one black line when every trajectory shares it."""
-    stars: list[tuple[_Item, FloatArray]] = []
-    for it in items:
-        qs = _array(it.traj, "q_star", 2)
-        if qs is not None:
-            stars.append((it, qs))
+    stars = [(it, qs) for it in items if (qs := _array(it.traj, "q_star", 2)) is not None]
     if not stars:
         return
     first = stars[0][1]
     shared = all(
-        qs.shape == first.shape
-        and np.array_equal(qs, first)
+        np.array_equal(qs, first)
         and np.array_equal(np.asarray(it.traj.t), np.asarray(stars[0][0].traj.t))
         for it, qs in stars
     )
@@ -375,49 +362,38 @@ def _finish(
     legend: bool = True,
     own: bool = True,
 ) -> None:
-    """Grid, t label, legend of a sweep and title. On axes of the caller's figure
-    (``own=False``) the legend goes on ``axes[0]``, not on the figure."""
+    """Grid, t label, legend of a sweep (:func:`_legend`) and title."""
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.margins(x=0)
     axes[-1].set_xlabel("t [s]")
     if legend and len(items) > 1:
-        if own:
-            _sweep_legend(fig, axes[0], len(items))
-        else:
-            _axes_legend(axes[0], len(items))
+        _legend(fig, axes[0], len(items), own)
     if title:
         fig.suptitle(title)
 
 
-def _handles(ax: Axes, count: int) -> list[Any]:
-    """The first line of each of ``count`` trajectories drawn in ``ax`` (set points left out)."""
+def _legend(fig: FigureBase, ax: Axes, count: int, own: bool, below: bool = False) -> None:
+    """One legend entry per trajectory of a sweep, from the first ``count`` lines of ``ax``
+    (set points left out): above the figure when it is this module's (``own``; below it when
+    a title takes the top), else inside ``ax`` (the caller's figure is left alone)."""
     lines = [ln for ln in ax.get_lines() if not (ln.get_gid() or "").startswith("q_star")]
-    return lines[:count]
-
-
-def _sweep_legend(fig: FigureBase, ax: Axes, count: int, below: bool = False) -> None:
-    """One legend entry per trajectory, above the figure (below it when a title takes the
-    top), from the lines of ``ax``."""
-    handles = _handles(ax, count)
+    if not own:
+        ax.legend(handles=lines[:count], fontsize="small")
+        return
     fig.legend(
-        handles=handles,
-        labels=[h.get_label() for h in handles],
+        handles=lines[:count],
+        labels=[h.get_label() for h in lines[:count]],
         loc="outside lower center" if below else "outside upper center",
         ncols=min(count, 6),
         fontsize="small",
     )
 
 
-def _axes_legend(ax: Axes, count: int) -> None:
-    """One legend entry per trajectory inside ``ax`` (the caller's figure is left alone)."""
-    ax.legend(handles=_handles(ax, count), fontsize="small")
-
-
 # --------------------------------------------------------------------------- drawers
 def _draw_coordinates(
     axes: Sequence[Axes], items: list[_Item], layout: _Layout, angles: str, field: str
-) -> list[Axes]:
+) -> None:
     """One axes per coordinate: its positions (``field="q"``, with the set points dashed)
     or its velocities (``field="v"``)."""
     base = "q" if field == "q" else r"\dot q"
@@ -436,7 +412,6 @@ def _draw_coordinates(
             _draw_setpoints(ax, items, i, scale)
         ax.set_ylabel(f"{symbol} {layout.names[i]} {unit}".rstrip())
     axes[0].set_title("positions" if field == "q" else "velocities")
-    return list(axes)
 
 
 def _columns(
@@ -449,7 +424,7 @@ def _columns(
         starts = np.cumsum([0, *counts])
         return fig, [axs[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True)]
     fig = _figure(*size)
-    subs = _subfigures(fig, len(counts))
+    subs = fig.subfigures(1, len(counts), squeeze=False)[0]
     return fig, [
         list(sub.subplots(c, 1, sharex=True, squeeze=False)[:, 0])
         for sub, c in zip(subs, counts, strict=True)
@@ -459,10 +434,13 @@ def _columns(
 def _draw_motion(
     groups: list[list[Axes]], items: list[_Item], layout: _Layout, angles: str, show_tau: bool
 ) -> None:
-    """The columns positions, velocities and input of :func:`_columns`' ``groups``."""
+    """The columns positions, velocities and input of :func:`_columns`' ``groups``, with
+    their grids and t labels (no legend, no title)."""
     _draw_coordinates(groups[0], items, layout, angles, "q")
     _draw_coordinates(groups[1], items, layout, angles, "v")
     _draw_input(groups[2], items, layout, show_tau)
+    for group in groups:
+        _finish(group, items, None, group[0].figure or groups[0][0].figure, legend=False)
 
 
 def _gain_series(traj: TrajectoryLike, m: int) -> tuple[FloatArray, str]:
@@ -489,28 +467,23 @@ def _input_panels(items: list[_Item], layout: _Layout) -> int:
     return layout.m + int(any(_has_gain(it.traj) for it in items))
 
 
-def _draw_input(
-    axes: Sequence[Axes], items: list[_Item], layout: _Layout, show_tau: bool
-) -> list[Axes]:
-    gain = any(_has_gain(it.traj) for it in items)
+def _draw_input(axes: Sequence[Axes], items: list[_Item], layout: _Layout, show_tau: bool) -> None:
+    """One axes per actuated coordinate: u_j (tau_j for a controller that records no u,
+    and also tau_j dotted with ``show_tau``), then K(q_u) or det K(q_u) when recorded."""
+    no_u = all(_array(it.traj, "u", 2) is None for it in items)
     for j in range(layout.m):
         ax = axes[j]
         i = layout.s + j
         sub = "" if layout.m == 1 else f"_{{{j + 1}}}"
         for it in items:
             t = np.asarray(it.traj.t, dtype=float)
-            u = _array(it.traj, "u", 2)
-            if u is None:
-                u = _array(it.traj, "tau", 2)
-                if u is None:
-                    raise ConfigurationError("the trajectory has neither u nor tau")
-                ax.plot(
-                    t, u[:, j], color=it.color, label=it.label or rf"$\tau{sub}$", gid=f"tau[{j}]"
-                )
-                continue
-            ax.plot(t, u[:, j], color=it.color, label=it.label or f"$u{sub}$", gid=f"u[{j}]")
-            tau = _array(it.traj, "tau", 2)
-            if show_tau and tau is not None:
+            u, tau = _array(it.traj, "u", 2), _array(it.traj, "tau", 2)
+            x, name = (u, "u") if u is not None else (tau, "tau")
+            if x is None:
+                raise ConfigurationError("the trajectory has neither u nor tau")
+            symbol = f"$u{sub}$" if u is not None else rf"$\tau{sub}$"
+            ax.plot(t, x[:, j], color=it.color, label=it.label or symbol, gid=f"{name}[{j}]")
+            if show_tau and u is not None and tau is not None:
                 ax.plot(
                     t,
                     tau[:, j],
@@ -519,69 +492,54 @@ def _draw_input(
                     label=rf"$\tau{sub}$" + (f" {it.label}" if it.label else ""),
                     gid=f"tau[{j}]",
                 )
-        no_u = all(_array(it.traj, "u", 2) is None for it in items)
         sym = rf"$\tau{sub}$" if no_u else f"$u{sub}$"
         ax.set_ylabel(f"{sym} {layout.names[i]} {_force_unit(layout, i)}".rstrip())
         if show_tau:
             ax.legend(fontsize="small")
-    if not gain:
+    if not any(_has_gain(it.traj) for it in items):
         axes[0].set_title("input")
-        return list(axes)
+        return
     ax = axes[-1]
     ylabel = "$K(q_u)$"
     for it in items:
-        if not _has_gain(it.traj):
-            continue
-        series, ylabel = _gain_series(it.traj, layout.m)
-        ax.plot(
-            np.asarray(it.traj.t, dtype=float),
-            series,
-            color=it.color,
-            label=it.label or ylabel,
-            gid="K",
-        )
+        if _has_gain(it.traj):
+            series, ylabel = _gain_series(it.traj, layout.m)
+            t = np.asarray(it.traj.t, dtype=float)
+            ax.plot(t, series, color=it.color, label=it.label or ylabel, gid="K")
     ax.set_ylabel(ylabel)
     axes[0].set_title("input and nonlinear gain")
-    return list(axes)
 
 
-@dataclass(frozen=True)
-class _Rise:
-    """Where a signal that must not increase does, beyond a tolerance."""
-
-    indices: IntArray  # k such that x[k+1] - x[k] > tolerance (within a set-point segment)
-    max_rise: float
-    t_max: float | None
-    tolerance: float
-
-
-def _rises(t: FloatArray, x: FloatArray, switches: IntArray, rtol: float, atol: float) -> _Rise:
-    """Steps x[k] -> x[k+1] that increase by more than ``atol + rtol * max|x|``.
+def _rises(
+    t: FloatArray, x: FloatArray, switches: IntArray, rtol: float, atol: float, who: str
+) -> tuple[IntArray, str]:
+    """The steps x[k] -> x[k+1] that increase by more than ``atol + rtol * max|x|`` (the
+    indices k) and the verdict on ``who`` in words.
 
     Steps across a set-point switch are skipped: H_d and U are functions of q* and jump there.
     """
     finite = np.isfinite(x)
-    scale = float(np.max(np.abs(x[finite]))) if np.any(finite) else 0.0
-    tol = atol + rtol * scale
+    tol = atol + rtol * (float(np.max(np.abs(x[finite]))) if np.any(finite) else 0.0)
     dx = np.diff(x)
     valid = np.isfinite(dx)
     valid[switches[switches < dx.size]] = False
     rising = np.flatnonzero(valid & (dx > tol))
     if rising.size == 0:
-        rise = float(np.max(dx[valid])) if np.any(valid) else 0.0
-        return _Rise(rising, max(rise, 0.0), None, tol)
+        rise = max(float(np.max(dx[valid])) if np.any(valid) else 0.0, 0.0)
+        return rising, f"{who} non-increasing (largest rise {rise:.2g} <= tolerance {tol:.2g})"
     k = rising[np.argmax(dx[rising])]
-    return _Rise(rising, float(dx[k]), float(t[k + 1]), tol)
+    return rising, (
+        f"{who} INCREASES at {rising.size} steps: max rise {dx[k]:.3g} at t = {t[k + 1]:.3g} s "
+        f"(tolerance {tol:.2g})"
+    )
 
 
 def _controller_lyapunov(traj: TrajectoryLike) -> FloatArray | None:
     """V(q, qdot) of the set point in force at each sample, from the controller's own
     ``lyapunov(q, v)`` (e.g. the LQR's quadratic one), for a trajectory without H_d and U;
     ``None`` when the controller has none."""
-    ctrl = getattr(traj, "controller", None)
-    if ctrl is None or getattr(ctrl, "lyapunov", None) is None:
-        return None
-    if getattr(traj, "q_star", None) is None:
+    ctrl: Any = getattr(traj, "controller", None)
+    if getattr(ctrl, "lyapunov", None) is None or getattr(traj, "q_star", None) is None:
         return None
     q, v, q_star = (np.asarray(getattr(traj, f), dtype=float) for f in ("q", "v", "q_star"))
     out = np.empty(len(q))
@@ -610,7 +568,7 @@ def _lyapunov_series(traj: TrajectoryLike) -> list[tuple[str, FloatArray, str, s
 
 def _draw_lyapunov(
     ax: Axes, items: list[_Item], rtol: float, atol: float, annotate: bool = True
-) -> list[Axes]:
+) -> None:
     notes = []
     only_v = True
     for it in items:
@@ -619,28 +577,13 @@ def _draw_lyapunov(
         for field, x, style, symbol in _lyapunov_series(it.traj):
             only_v = only_v and field == "V"
             label = symbol if it.label is None else f"{symbol} {it.label}"
-            (line,) = ax.plot(t, x, linestyle=style, color=it.color, label=label, gid=field)
-            rise = _rises(t, x, switches, rtol, atol)
+            ax.plot(t, x, linestyle=style, color=it.color, label=label, gid=field)
             who = symbol if it.label is None else f"{symbol} ({it.label})"
-            if rise.indices.size:
-                ax.plot(
-                    t[rise.indices + 1],
-                    x[rise.indices + 1],
-                    linestyle="none",
-                    marker="x",
-                    color="red",
-                    label=f"{symbol} increases",
-                    gid=f"{field}:increase",
-                )
-                notes.append(
-                    f"{who} INCREASES at {rise.indices.size} steps: max rise {rise.max_rise:.3g} "
-                    f"at t = {rise.t_max:.3g} s (tolerance {rise.tolerance:.2g})"
-                )
-            else:
-                notes.append(
-                    f"{who} non-increasing (largest rise {rise.max_rise:.2g} <= tolerance "
-                    f"{rise.tolerance:.2g})"
-                )
+            rising, note = _rises(t, x, switches, rtol, atol, who)
+            notes.append(note)
+            if rising.size:
+                marks: dict[str, Any] = {"label": f"{symbol} increases", "gid": f"{field}:increase"}
+                ax.plot(t[rising + 1], x[rising + 1], "rx", **marks)
         for k in switches:
             ax.axvline(t[k + 1], color="0.5", linestyle=":", linewidth=1.0, gid="switch")
     if annotate and notes:
@@ -665,7 +608,6 @@ def _draw_lyapunov(
         ax.set_title(r"Lyapunov function: $\dot H_d = -\|y_d\|^2_{K_P} \leq 0$")
     if len(items) == 1:
         ax.legend(loc="best", fontsize="small")
-    return [ax]
 
 
 # --------------------------------------------------------------------------- public API
@@ -868,13 +810,10 @@ def plot_trajectory(
     counts = [layout.n, layout.n, _input_panels(items, layout)] + ([1] if has_lyap else [])
     size = (4.2 * len(counts), 1.0 + 1.7 * max(layout.n, layout.m + 1))
     fig, groups = _columns(axes, counts, "plot_trajectory", size)
-    own = axes is None
-    _draw_motion(groups, items, layout, angles, show_tau)
     if has_lyap:
         _draw_lyapunov(groups[3][0], items, 1e-6, 1e-9)
-    for group in groups:
-        _finish(group, items, None, group[0].figure or fig, own=own)
-    name = getattr(traj, "robot_name", None) if own else None
+    _draw_motion(groups, items, layout, angles, show_tau)
+    name = getattr(traj, "robot_name", None) if axes is None else None
     if title or name:
         fig.suptitle(title or str(name))
     return fig
@@ -929,12 +868,7 @@ def plot_sweep(
         size = (12.6, 1.4 + 1.7 * max(layout.n, layout.m + 1))
         fig, groups = _columns(axes, [layout.n, layout.n, inputs], "plot_sweep", size)
         _draw_motion(groups, items, layout, angles, False)
-        for group in groups:
-            _finish(group, items, None, group[0].figure or fig, legend=False)
-        if own:
-            _sweep_legend(fig, groups[0][0], len(items), below=bool(title))
-        else:
-            _axes_legend(groups[0][0], len(items))
+        _legend(fig, groups[0][0], len(items), own, below=bool(title))
         if title:
             fig.suptitle(title)
         return fig
@@ -1070,7 +1004,7 @@ def _scatter_outcomes(
             )
 
 
-def _draw_basin_2d(
+def _draw_basin(
     ax: Axes,
     basin: BasinMap,
     others: Sequence[BasinMap],
@@ -1078,6 +1012,27 @@ def _draw_basin_2d(
     region: RegionEstimate | None,
     resolution: int,
 ) -> None:
+    """:func:`plot_basin` over one coordinate (a row of markers a map) or two."""
+    if len(basin.axes) == 1:
+        maps = [basin, *others]
+        for row, bm in enumerate(maps):
+            grid = bm.grid()
+            _scatter_outcomes(ax, grid, bm.values[0], np.full(grid.shape, row), legend=row == 0)
+        if region is not None:
+            spans, inside = _region_slice(region, basin, resolution)
+            ax.fill_between(
+                spans[0],
+                -0.4,
+                len(maps) - 0.6,
+                where=inside,
+                color="k",
+                alpha=0.12,
+                label=f"certified region at rest ({inside.mean():.0%})",
+            )
+        ax.set_yticks(range(len(maps)), labels)
+        ax.set_ylim(-0.6, len(maps) - 0.4)
+        ax.set_xlabel(basin.axes[0])
+        return
     X, Y = basin.values
     grid = basin.grid()
     xx, yy = np.meshgrid(X, Y, indexing="ij")
@@ -1105,36 +1060,6 @@ def _draw_basin_2d(
         )
     ax.set_xlabel(basin.axes[0])
     ax.set_ylabel(basin.axes[1])
-
-
-def _draw_basin_1d(
-    ax: Axes,
-    basin: BasinMap,
-    others: Sequence[BasinMap],
-    labels: list[str],
-    region: RegionEstimate | None,
-    resolution: int,
-) -> None:
-    maps = [basin, *others]
-    for row, bm in enumerate(maps):
-        grid = bm.grid()
-        rows = np.full(grid.shape, row)
-        _scatter_outcomes(ax, grid, bm.values[0], rows, legend=row == 0)
-    if region is not None:
-        spans, inside = _region_slice(region, basin, resolution)
-        x = spans[0]
-        ax.fill_between(
-            x,
-            -0.4,
-            len(maps) - 0.6,
-            where=inside,
-            color="k",
-            alpha=0.12,
-            label=f"certified region at rest ({inside.mean():.0%})",
-        )
-    ax.set_yticks(range(len(maps)), labels)
-    ax.set_ylim(-0.6, len(maps) - 0.4)
-    ax.set_xlabel(basin.axes[0])
 
 
 def plot_basin(
@@ -1172,9 +1097,9 @@ def plot_basin(
             labels or resolution.
     """
     _check_basin(basin, "basin")
-    others = list(others) if isinstance(others, (list, tuple)) else others
-    if not isinstance(others, list):
+    if not isinstance(others, (list, tuple)):
         raise ConfigurationError(f"others must be a list of BasinMap, got {others!r:.60}")
+    others = list(others)
     for i, other in enumerate(others):
         _check_basin(other, f"others[{i}]")
         if other.axes != basin.axes:
@@ -1203,15 +1128,12 @@ def plot_basin(
         names = list(labels)
     if ax is not None and not (callable(getattr(ax, "scatter", None)) and hasattr(ax, "figure")):
         raise ConfigurationError(f"ax must be matplotlib Axes or None, got {ax!r:.60}")
-    fig = None
     if ax is None:
-        fig = _figure(6.4, 5.4 if len(basin.axes) == 2 else 2.4 + 0.5 * len(names))
-        ax = fig.add_subplot()
-    draw = _draw_basin_2d if len(basin.axes) == 2 else _draw_basin_1d
-    draw(ax, basin, others, names, region, int(resolution))
+        ax = _figure(6.4, 5.4 if len(basin.axes) == 2 else 2.4 + 0.5 * len(names)).add_subplot()
+    _draw_basin(ax, basin, others, names, region, int(resolution))
     ax.set_title(
         f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}",
         fontsize="medium",
     )
     ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2)
-    return fig if fig is not None else ax.figure
+    return ax.figure
