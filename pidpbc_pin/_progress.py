@@ -66,8 +66,7 @@ def bar(show: object, desc: str, total: int | None = None, unit: str = "it") -> 
     Raises:
         ConfigurationError: ``show`` is not True or False.
     """
-    shown = validation.flag("progress", show)
-    current = make_bar(desc, total, unit) if shown else None
+    current = make_bar(desc, total, unit) if validation.flag("progress", show) else None
     token = _CURRENT.set(current)
     try:
         yield
@@ -79,15 +78,13 @@ def bar(show: object, desc: str, total: int | None = None, unit: str = "it") -> 
 
 def advance(n: int = 1) -> None:
     """Count ``n`` steps on the current bar, if any."""
-    current = _CURRENT.get()
-    if current is not None:
+    if (current := _CURRENT.get()) is not None:
         current.update(n)
 
 
 def note(text: str) -> None:
     """Show ``text`` (the stage a call is in) after the current bar's counts, if any."""
-    current = _CURRENT.get()
-    if current is not None:
+    if (current := _CURRENT.get()) is not None:
         current.set_postfix_str(text, refresh=False)
 
 

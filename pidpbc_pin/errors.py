@@ -212,6 +212,13 @@ class InertiaWarning(PidPbcWarning):
     because the caller asked (``Robot.from_urdf(..., inertia_check="warn")``)."""
 
 
+def _partial(partial: object) -> tuple[object, np.ndarray, str]:
+    """``partial``, the indices of its missing runs and ``"k of N runs done"`` (a batch's)."""
+    missing = np.asarray(getattr(partial, "missing", ()), dtype=np.int64)
+    total = len(partial) if hasattr(partial, "__len__") else 0
+    return partial, missing, f"{total - missing.size} of {total} runs done"
+
+
 class BatchError(SimulationError):
     """A batch of runs (``simulate_many``) stopped before every run had come back: a worker
     process died, the Dask cluster failed, or anything else went wrong outside the runs
@@ -226,14 +233,12 @@ class BatchError(SimulationError):
     """
 
     def __init__(self, partial: object, reason: str) -> None:
-        self.partial = partial
-        self.missing = np.asarray(getattr(partial, "missing", ()), dtype=np.int64)
+        self.partial, self.missing, done = _partial(partial)
         self.reason = reason
-        total = len(partial) if hasattr(partial, "__len__") else 0
         super().__init__(
-            f"the batch stopped with {total - self.missing.size} of {total} runs done "
-            f"({reason}); the finished rows are in .partial, the {self.missing.size} missing "
-            "ones in .missing (simulate_many(..., on_error='keep') returns them instead)"
+            f"the batch stopped with {done} ({reason}); the finished rows are in .partial, the "
+            f"{self.missing.size} missing ones in .missing (simulate_many(..., on_error='keep') "
+            "returns them instead)"
         )
 
     def __reduce__(self) -> tuple[type, tuple[object, str]]:
@@ -255,12 +260,9 @@ class BatchInterrupted(KeyboardInterrupt):
     """
 
     def __init__(self, partial: object) -> None:
-        self.partial = partial
-        self.missing = np.asarray(getattr(partial, "missing", ()), dtype=np.int64)
-        total = len(partial) if hasattr(partial, "__len__") else 0
+        self.partial, self.missing, done = _partial(partial)
         super().__init__(
-            f"the batch was interrupted with {total - self.missing.size} of {total} runs done; "
-            "the finished rows are in .partial"
+            f"the batch was interrupted with {done}; the finished rows are in .partial"
         )
 
     def __reduce__(self) -> tuple[type, tuple[object]]:
@@ -474,11 +476,8 @@ class GainWarning(PidPbcWarning):
         self.controller = controller
         parts = []
         if self.assumptions:
-            parts.append(
-                f"the gains fail {' and '.join(self.assumptions)} at q* ("
-                + "; ".join(self.reasons)
-                + ")"
-            )
+            fails = " and ".join(self.assumptions)
+            parts.append(f"the gains fail {fails} at q* ({'; '.join(self.reasons)})")
         if pole is not None:
             parts.append(
                 f"the linearised closed loop has a pole at {_pole_text(pole)} in the right "

@@ -38,7 +38,7 @@ import html
 import json
 import math
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any, ClassVar
 
 import numpy as np
@@ -105,11 +105,8 @@ def _box(domain: tuple[np.ndarray, np.ndarray] | None) -> dict[str, object] | No
     """A box (lower, upper) as ``{"lower": [...], "upper": [...]}``."""
     if domain is None:
         return None
-    lo, hi = domain
-    return {
-        "lower": jsonable(np.asarray(lo, dtype=float)),
-        "upper": jsonable(np.asarray(hi, dtype=float)),
-    }
+    bounds = zip(("lower", "upper"), domain, strict=True)
+    return {key: jsonable(np.asarray(b, dtype=float)) for key, b in bounds}
 
 
 def evidence(
@@ -174,22 +171,19 @@ class Table:
     def html(self) -> str:
         """An HTML ``<table>``: one header row, then one row per entry."""
         esc = html.escape
-        out = ["<table>", "<thead><tr>" + "".join(f"<th>{esc(h)}</th>" for h in self.head)]
-        out.append("</tr></thead>")
-        out.append("<tbody>")
+        head = "".join(f"<th>{esc(h)}</th>" for h in self.head)
+        out = ["<table>", f"<thead><tr>{head}", "</tr></thead>", "<tbody>"]
         for j, row in enumerate(self.rows):
             cells = []
             for i, c in enumerate(row):
                 attr = ""
                 if i == 0 and self.tips:
                     attr = f" title='{esc(self.tips[j])}'"
-                elif i == self.verdict:
-                    colour = _COLOURS[0] if c.lower() == "yes" else _COLOURS[1]
-                    attr = f" style='color:{colour}'"
+                elif i == self.verdict:  # holds: "yes"
+                    attr = f" style='color:{_COLOURS[c.lower() != 'yes']}'"
                 cells.append(f"<td{attr}>{esc(c)}</td>")
             out.append("<tr>" + "".join(cells) + "</tr>")
-        out += ["</tbody>", "</table>"]
-        return "\n".join(out)
+        return "\n".join([*out, "</tbody>", "</table>"])
 
 
 class Result:
@@ -272,14 +266,9 @@ class Result:
 
     def _render(self, lines: list[str]) -> str:
         """The summary's text with ``lines`` after the title."""
-        title = self._title()
-        table = self._table()
-        out = [title] if title else []
-        out += lines
-        out += table.text() if table is not None else []
-        out += self._pre()
-        foot = self._footer()
-        return "\n".join(out + ([""] + foot if foot else []))
+        table, foot = self._table(), self._footer()
+        out = [t for t in [self._title()] if t] + lines + (table.text() if table else [])
+        return "\n".join(out + self._pre() + ([""] + foot if foot else []))
 
     def __str__(self) -> str:
         return self.summary()
@@ -289,22 +278,14 @@ class Result:
 
     def _repr_html_(self) -> str:
         esc = html.escape
-        out = [f"<div class='{self._css}'>"]
-        title = self._title()
-        if title:
-            out.append(f"<p>{esc(title)}</p>")
-        lines = self._lines()
+        title, lines, table, pre = self._title(), self._lines(), self._table(), self._pre()
+        out = [f"<div class='{self._css}'>"] + [f"<p>{esc(t)}</p>" for t in [title] if t]
         if lines:
             out.append("<ul>" + "".join(f"<li>{esc(x.strip())}</li>" for x in lines) + "</ul>")
-        table = self._table()
-        if table is not None:
-            out.append(table.html())
-        pre = self._pre()
-        if pre:
-            out.append(f"<pre>{esc(chr(10).join(pre))}</pre>")
+        out += [table.html()] if table is not None else []
+        out += [f"<pre>{esc(chr(10).join(pre))}</pre>"] if pre else []
         out += [f"<p><em>{esc(x)}</em></p>" for x in self._footer()]
-        out.append("</div>")
-        return "\n".join(out)
+        return "\n".join([*out, "</div>"])
 
 
 # ---------------------------------------------------------------------------- check reports
@@ -339,20 +320,8 @@ class AssumptionResult:
     structural: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable dict (``worst_q`` as a list or ``None``)."""
-        return jsonable(
-            {
-                "name": self.name,
-                "description": self.description,
-                "holds": self.holds,
-                "residual": self.residual,
-                "tolerance": self.tolerance,
-                "sense": self.sense,
-                "structural": self.structural,
-                "worst_q": self.worst_q,
-                "message": self.message,
-            }
-        )
+        """JSON-serialisable dict of the fields (``worst_q`` as a list or ``None``)."""
+        return jsonable({f.name: getattr(self, f.name) for f in fields(self)})
 
 
 def _fail(cls: str, field: str, expected: str, value: object) -> ConfigurationError:
