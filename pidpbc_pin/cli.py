@@ -54,7 +54,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from . import __version__, models
 from ._files import atomic_path
@@ -289,9 +288,7 @@ def _output_dir(path: str) -> Path:
 
 def _parse_gains(text: str) -> Gains:
     values: dict[str, float] = {}
-    for item in text.split(","):
-        if not item.strip():
-            continue
+    for item in filter(str.strip, text.split(",")):
         if "=" not in item:
             raise _Usage(f"--gains expects name=value pairs separated by commas, got {item!r}")
         key, val = (x.strip() for x in item.split("=", 1))
@@ -311,13 +308,8 @@ def _parse_gains(text: str) -> Gains:
     return Gains(**values)
 
 
-def _vector(
-    values: Sequence[float] | None, n: int, what: str, default: ArrayLike | None = None
-) -> np.ndarray:
-    if values is None:
-        if default is None:
-            raise _Usage(f"{what} is required ({n} numbers)")
-        return np.asarray(default, dtype=float)
+def _vector(values: Sequence[float], n: int, what: str) -> np.ndarray:
+    """The n numbers of option ``what``."""
     arr = np.asarray(values, dtype=float)
     if arr.shape != (n,):
         raise _Usage(f"{what} has {arr.size} numbers; expected {n}")
@@ -582,7 +574,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     gains = None if ida else _parse_gains(args.gains)
     out = _output_dir(args.out)
     q0 = None if args.q0 is None else _vector(args.q0, robot.n, "--q0")
-    v0 = _vector(args.v0, robot.n, "--v0", default=np.zeros(robot.n))
+    v0 = np.zeros(robot.n) if args.v0 is None else _vector(args.v0, robot.n, "--v0")
     setpoints = [(t_s, _vector(q, robot.n, "--setpoint q*")) for t_s, *q in args.setpoint or []]
     note = sys.stderr if args.json else None
     ctrl: PIDPBC | IDAPBC
