@@ -142,18 +142,15 @@ def _register_notebook_display() -> None:
     (svg, retina...) is left alone.
     """
     ipython = sys.modules.get("IPython")
-    if ipython is None:
-        return
-    shell = ipython.get_ipython()
+    shell = None if ipython is None else ipython.get_ipython()
     if shell is None or not hasattr(shell, "kernel"):
         return
     from matplotlib.figure import Figure
 
     formatters = shell.display_formatter.formatters
-    for mime in ("image/png", "image/svg+xml", "image/jpeg", "application/pdf"):
-        fmt = formatters.get(mime)
-        if fmt is not None and Figure in fmt.type_printers:
-            return
+    mimes = ("image/png", "image/svg+xml", "image/jpeg", "application/pdf")
+    if any(Figure in getattr(formatters.get(m), "type_printers", ()) for m in mimes):
+        return
     from IPython.core.pylabtools import select_figure_formats
 
     select_figure_formats(shell, {"png"})
@@ -175,10 +172,7 @@ class _Layout:
 
     def symbol(self, i: int, base: str = "q") -> str:
         """TeX symbol of coordinate i: q_u, q_{u,2}, q_a... (``base`` may be ``\\dot q``)."""
-        if i < self.s:
-            group, k, count = "u", i, self.s
-        else:
-            group, k, count = "a", i - self.s, self.m
+        group, k, count = ("u", i, self.s) if i < self.s else ("a", i - self.s, self.m)
         sub = group if count == 1 else f"{group},{k + 1}"
         return f"${base}_{{{sub}}}$"
 
@@ -236,9 +230,7 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
     kinds: tuple[str | None, ...] = (None,) * n
     if robot is not None and len(getattr(robot, "joint_kinds", ())) == n:
         kinds = tuple(robot.joint_kinds)
-    u = _array(traj, "u", 2)
-    if u is None:
-        u = _array(traj, "tau", 2)
+    u = next((x for f in ("u", "tau") if (x := _array(traj, f, 2)) is not None), None)
     if robot is not None:
         m = int(robot.m)
     elif u is not None:
@@ -252,20 +244,17 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
     return _Layout(names, kinds, n - m, m)
 
 
-def _unit(layout: _Layout, i: int, angles: str, rate: bool = False) -> tuple[str, float]:
-    """Unit and scale of coordinate i's position, or of its velocity when ``rate``."""
-    per = "/s" if rate else ""
+def _unit(layout: _Layout, i: int, angles: str, field: str) -> tuple[str, float]:
+    """Unit and scale of coordinate i's position (``field="q"``), velocity (``"v"``) or
+    generalised force (``"u"``); none when the joint kind is not known."""
+    angular, per = layout.angular(i), "/s" if field == "v" else ""
     if layout.kinds[i] is None:
         return "", 1.0
-    if layout.angular(i):
+    if field == "u":
+        return ("[N m]" if angular else "[N]"), 1.0
+    if angular:
         return (f"[deg{per}]", _DEG) if angles == "deg" else (f"[rad{per}]", 1.0)
     return f"[m{per}]", 1.0
-
-
-def _force_unit(layout: _Layout, i: int) -> str:
-    if layout.kinds[i] is None:
-        return ""
-    return "[N m]" if layout.angular(i) else "[N]"
 
 
 def _check_angles(angles: str) -> None:
@@ -398,7 +387,7 @@ def _draw_coordinates(
     or its velocities (``field="v"``)."""
     base = "q" if field == "q" else r"\dot q"
     for i, ax in enumerate(axes):
-        unit, scale = _unit(layout, i, angles, rate=field == "v")
+        unit, scale = _unit(layout, i, angles, field)
         symbol = layout.symbol(i, base)
         for it in items:
             ax.plot(
@@ -449,10 +438,8 @@ def _gain_series(traj: TrajectoryLike, m: int) -> tuple[FloatArray, str]:
     if m == 1 and K is not None:
         K = np.asarray(K, dtype=float)
         return K.reshape(K.shape[0], -1)[:, 0], "$K(q_u)$"
-    det = getattr(traj, "det_K", None)
+    det = getattr(traj, "det_K", None)  # one of the two is there (_has_gain)
     if det is None:
-        if K is None:
-            raise ConfigurationError("the trajectory has neither K nor det_K")
         det = np.linalg.det(np.asarray(K, dtype=float))
     return np.asarray(det, dtype=float).reshape(-1), r"$\det K(q_u)$"
 
@@ -493,7 +480,7 @@ def _draw_input(axes: Sequence[Axes], items: list[_Item], layout: _Layout, show_
                     gid=f"tau[{j}]",
                 )
         sym = rf"$\tau{sub}$" if no_u else f"$u{sub}$"
-        ax.set_ylabel(f"{sym} {layout.names[i]} {_force_unit(layout, i)}".rstrip())
+        ax.set_ylabel(f"{sym} {layout.names[i]} {_unit(layout, i, 'rad', 'u')[0]}".rstrip())
         if show_tau:
             ax.legend(fontsize="small")
     if not any(_has_gain(it.traj) for it in items):
@@ -554,15 +541,10 @@ def _controller_lyapunov(traj: TrajectoryLike) -> FloatArray | None:
 def _lyapunov_series(traj: TrajectoryLike) -> list[tuple[str, FloatArray, str, str]]:
     """(field, values, line style, symbol) of the Lyapunov-type signals of a trajectory:
     H_d and U of the PID-PBC, else V of the controller's ``lyapunov``."""
-    out = []
-    for field, style, symbol in (("H_d", "-", "$H_d$"), ("U", "--", "$U$")):
-        x = _array(traj, field, 1)
-        if x is not None:
-            out.append((field, x, style, symbol))
-    if not out:
-        x = _controller_lyapunov(traj)
-        if x is not None:
-            out.append(("V", x, "-", "$V$"))
+    pidpbc = (("H_d", "-", "$H_d$"), ("U", "--", "$U$"))
+    out = [(f, x, style, sym) for f, style, sym in pidpbc if (x := _array(traj, f, 1)) is not None]
+    if not out and (v := _controller_lyapunov(traj)) is not None:
+        out.append(("V", v, "-", "$V$"))
     return out
 
 
@@ -862,7 +844,6 @@ def plot_sweep(
         )
     items, layout = _items(trajs, labels, robot)
     own = axes is None
-    counts = {"positions": layout.n, "velocities": layout.n, "lyapunov": 1}
     inputs = _input_panels(items, layout)
     if quantity == "all":
         size = (12.6, 1.4 + 1.7 * max(layout.n, layout.m + 1))
@@ -873,7 +854,7 @@ def plot_sweep(
             fig.suptitle(title)
         return fig
     rows = {"positions": layout.n, "velocities": layout.n, "input": layout.m + 1}.get(quantity, 2)
-    count = counts.get(quantity, inputs)
+    count = {"positions": layout.n, "velocities": layout.n, "lyapunov": 1}.get(quantity, inputs)
     fig, axs, own = _panels(axes, count, "plot_sweep", (7.0, 1.4 + 1.8 * rows))
     if quantity in ("positions", "velocities"):
         _draw_coordinates(axs, items, layout, angles, "q" if quantity == "positions" else "v")
