@@ -244,10 +244,9 @@ def _logging(args: argparse.Namespace) -> Iterator[None]:
         logger.setLevel(saved)
 
 
-def _load_robot(args: argparse.Namespace) -> Robot:
+def _load_robot(urdf: str, actuated: Sequence[str] | None, inertia_check: str) -> Robot:
     """``URDF``, ``--actuated`` and ``--inertia-check``: a bundled model (re-actuated when
     asked), or a file (its load notes on stderr)."""
-    urdf, actuated = args.urdf, args.actuated
     bundled = models.bundled_models()
     if urdf in bundled and not os.path.exists(urdf):
         robot = models.load_model(urdf)
@@ -266,7 +265,7 @@ def _load_robot(args: argparse.Namespace) -> Robot:
             f"URDF file not found: {urdf!r} ({what}); it is not the name of a bundled model "
             "either: " + ", ".join(bundled)
         )
-    robot = Robot.from_urdf(urdf, actuated, inertia_check=args.inertia_check)
+    robot = Robot.from_urdf(urdf, actuated, inertia_check=inertia_check)
     for note in robot.load_notes:  # what loading changed (namespace, world link...)
         print(f"pidpbc: note: {note}", file=sys.stderr)
     return robot
@@ -432,7 +431,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         return _check_all_actuations(args)
     if args.max_actuated is not None:
         raise _Usage("--max-actuated goes with --all-actuations")
-    robot = _load_robot(args)
+    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     report = check_assumptions(robot, samples=args.samples, seed=args.seed, tolerance=args.tol)
     ida, line = ida_verdict(robot, samples=args.samples, seed=args.seed)
     if args.json:
@@ -495,7 +494,7 @@ def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]]
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
-    robot = _load_robot(args)
+    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     q_star = _resolved_q_star(args, robot)
     try:
         res = _tuned(args, robot, q_star)
@@ -562,7 +561,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     """``pidpbc simulate``: the inputs checked (and the output directory made) first, then
     the controller (``--gains``, or tuned with ``--method idapbc``), the run, its files and
     its summary."""
-    robot = _load_robot(args)
+    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     ida = args.method == "idapbc"
     if ida and (args.gains is not None or args.filtered):
         raise _Usage("--gains and --filtered are PID-PBC options: drop them with --method idapbc")
@@ -676,7 +675,7 @@ def _simulate_json(
 def _cmd_equilibria(args: argparse.Namespace) -> int:
     """``pidpbc equilibria``: the assignable equilibria and their type, or the one nearest to
     ``--near``."""
-    robot = _load_robot(args)
+    robot = _load_robot(args.urdf, args.actuated, args.inertia_check)
     q_a = None if args.q_a is None else _vector(args.q_a, robot.m, "--q-a")
     tol = DEFAULT_EQUILIBRIUM_TOLERANCE if args.equilibrium_tol is None else args.equilibrium_tol
     if args.near is not None:

@@ -951,15 +951,13 @@ def _region_slice(
 ) -> tuple[list[FloatArray], NDArray[np.bool_]]:
     """The at-rest slice of a RegionEstimate over the span of the map's axes (the other
     coordinates at q*): the axis values and the membership (bool array)."""
-    names = list(basin.coordinate_names)
-    idx = [names.index(a) for a in basin.axes]
+    idx = [list(basin.coordinate_names).index(a) for a in basin.axes]
     spans = [np.linspace(v.min(), v.max(), resolution) for v in basin.values]
     mesh = np.meshgrid(*spans, indexing="ij")
     inside = np.zeros(mesh[0].shape, dtype=bool)
     q = np.array(basin.q_star, dtype=float)
     for k in np.ndindex(inside.shape):
-        for i, m in zip(idx, mesh, strict=True):
-            q[i] = m[k]
+        q[idx] = [m[k] for m in mesh]
         inside[k] = region.contains(q, np.zeros_like(q))
     return spans, inside
 
