@@ -11,6 +11,7 @@ mechanical systems via PID passivity-based control*, Automatica 2018, on Pinocch
 True
 """
 
+# ruff: noqa: F405
 from __future__ import annotations
 
 import logging
@@ -19,37 +20,10 @@ from importlib.metadata import version as _distribution_version
 from typing import TYPE_CHECKING
 
 from ._lazy import lazy_getattr
-from .errors import (  # every exception and warning class (errors.__all__)
-    ActuationError,
-    BatchError,
-    BatchInterrupted,
-    ConfigurationError,
-    ControlUnavailable,
-    EquilibriumError,
-    ExtraUnavailable,
-    FrameBudgetWarning,
-    GainError,
-    GainWarning,
-    IdaPbcError,
-    InertiaWarning,
-    JointLimitWarning,
-    MeshcatUnavailable,
-    MeshNotFoundWarning,
-    MeshRefusedWarning,
-    MeshWarning,
-    ModelParameterError,
-    NotInClassError,
-    NotSelfContained,
-    PidPbcError,
-    PidPbcWarning,
-    SimulationError,
-    TrajectoryFileError,
-    UnknownModelError,
-    UnstabilisableError,
-    URDFError,
-    URDFFileNotFound,
-    UsageError,
-)
+
+# every exception and warning class (errors.__all__); ruff cannot see through the star
+# import that the names of __all__ below are defined (F405)
+from .errors import *  # noqa: F403
 from .robot import Robot, Spring
 
 try:
@@ -69,50 +43,25 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 # ``import pidpbc_pin`` stays cheap: it imports Pinocchio and NumPy, and never scipy's
 # integrators, yourdfpy, Numba, meshcat or matplotlib (tests/test_package.py checks).
 _LAZY = {
-    "AssumptionReport": "assumptions",
-    "AssumptionResult": "assumptions",
-    "Result": "reports",
-    "check_assumptions": "assumptions",
-    "load_model": "models",
-    "bundled_models": "models",
-    "Gains": "controller",
-    "GainReport": "controller",
-    "PIDPBC": "controller",
-    "LQR": "analysis",
-    "Linearization": "analysis",
-    "linearize": "analysis",
-    "DiscretePIDPBC": "discrete",
-    "Controller": "simulation",
-    "LimitReport": "simulation",
-    "Trajectory": "simulation",
-    "simulate": "simulation",
-    "Feedback": "simulation",
-    "Physics": "simulation",
-    "Solver": "simulation",
-    "ActuationTable": "analysis",
-    "RegionEstimate": "analysis",
-    "TuningResult": "analysis",
-    "find_actuations": "analysis",
-    "nominal_run": "analysis",
-    "region_of_attraction": "analysis",
-    "tune_gains": "analysis",
-    "BasinMap": "analysis",
-    "Comparison": "analysis",
-    "Scenarios": "analysis",
-    "basin_map": "analysis",
-    "compare": "analysis",
-    "Equilibrium": "analysis",
-    "EquilibriumTable": "analysis",
-    "equilibria": "analysis",
-    "nearest_equilibrium": "analysis",
-    "SEC_6_2": "scenarios",
-    "Scenario": "scenarios",
-    "BatchResult": "batch",
-    "RunSummary": "batch",
-    "simulate_many": "batch",
-    "IDAPBC": "ida",
-    "IdaReport": "ida",
-    "check_idapbc": "ida",
+    name: module
+    for module, names in {
+        "assumptions": "AssumptionReport AssumptionResult check_assumptions",
+        "reports": "Result",
+        "models": "load_model bundled_models",
+        "controller": "Gains GainReport PIDPBC",
+        "discrete": "DiscretePIDPBC",
+        "simulation": "Controller LimitReport Trajectory simulate Feedback Physics Solver",
+        "analysis": (
+            "LQR Linearization linearize ActuationTable RegionEstimate TuningResult "
+            "find_actuations nominal_run region_of_attraction tune_gains BasinMap Comparison "
+            "Scenarios basin_map compare Equilibrium EquilibriumTable equilibria "
+            "nearest_equilibrium"
+        ),
+        "scenarios": "SEC_6_2 Scenario",
+        "batch": "BatchResult RunSummary simulate_many",
+        "ida": "IDAPBC IdaReport check_idapbc",
+    }.items()
+    for name in names.split()
 }
 
 # The lazy names as type checkers see them (run time: ``__getattr__`` below).
