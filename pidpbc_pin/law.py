@@ -39,9 +39,8 @@ allocates once a call, so the loop over the states allocates nothing. The entry 
 one state / the rows of a stack), :func:`tick` / :func:`held_tick` (the sampled-data PID),
 :func:`filtered` / :func:`filtered_many`, :func:`evaluate_many` (every term at N states: the
 recorded signals, ``nonlinear_gain``, ``derivative_drift``, ``y_d``), :func:`gain_many` (K and
-det K at a stack from its gain-independent parts: the analysis' sample banks),
-:func:`model_acceleration`
-and the LQR baseline's :func:`lqr_torque` / :func:`lqr_field` / :func:`lqr_field_many`
+det K at a stack from its gain-independent parts: the analysis' sample banks) and the LQR
+baseline's :func:`lqr_torque` / :func:`lqr_field` / :func:`lqr_field_many`
 (whose acceleration is :func:`acceleration`, the same as the PID-PBC's).
 
 **Compilation.** Numba is imported on the first :func:`load` (the first torque of a process),
@@ -55,8 +54,7 @@ not run (:func:`load` raises an ImportError that says so).
 **Parameters.** One float array (:func:`pack`): ``[s, cancel, ke, ka, ku, det floor, filter a,
 K_P, K_I, K_D (row by row), idx (n), q (n), det K]``, ``idx[i]`` the Pinocchio index of the
 paper's coordinate i; the last n + 1 entries receive the q and det K of the last
-:func:`field` call. The LQR and :func:`model_acceleration` take ``[s, idx, ...]``
-(:func:`pack_model`).
+:func:`field` call. The LQR takes ``[s, idx, ...]`` (:func:`pack_lqr`).
 """
 
 from __future__ import annotations
@@ -91,11 +89,9 @@ __all__ = [
     "lqr_field",
     "lqr_field_many",
     "lqr_torque",
-    "model_acceleration",
     "output",
     "pack",
     "pack_lqr",
-    "pack_model",
     "prepare",
     "solve",
     "tick",
@@ -110,25 +106,20 @@ SINGULAR_GAIN_TOLERANCE = 1e-12
 #: Entries of the parameter array before the gains: s, cancel, ke, ka, ku, det floor, a.
 HEAD = 7
 
-_STEPS: list[str] = []  # compiled into their callers
-_ROUTINES: list[str] = []  # ordinary compiled functions
-_ENTRIES: list[str] = []  # called from Python
+#: name -> Numba options of every function :func:`load` compiles: the steps are compiled into
+#: their callers (``inline="always"``), :func:`solve` and the entry points are ordinary
+#: compiled functions
+_COMPILED: dict[str, dict[str, str]] = {}
 _state = {"loaded": False, "warned": False}
 
 
+def _entry(fn: Callable[..., Any], **options: str) -> Callable[..., Any]:
+    _COMPILED[fn.__name__] = options
+    return fn
+
+
 def _step(fn: Callable[..., Any]) -> Callable[..., Any]:
-    _STEPS.append(fn.__name__)
-    return fn
-
-
-def _routine(fn: Callable[..., Any]) -> Callable[..., Any]:
-    _ROUTINES.append(fn.__name__)
-    return fn
-
-
-def _entry(fn: Callable[..., Any]) -> Callable[..., Any]:
-    _ENTRIES.append(fn.__name__)
-    return fn
+    return _entry(fn, inline="always")
 
 
 def compile_function(fn: Callable[..., Any], **options: Any) -> Any:
@@ -171,12 +162,8 @@ def load() -> None:
             "Numba, a dependency: reinstall numba to fix this."
         ) from exc
     space = globals()
-    for name in _ROUTINES:
-        space[name] = compile_function(space[name])
-    for name in _STEPS:
-        space[name] = compile_function(space[name], inline="always")
-    for name in _ENTRIES:
-        space[name] = compile_function(space[name])
+    for name, options in _COMPILED.items():
+        space[name] = compile_function(space[name], **options)
     _state["loaded"] = True
 
 
@@ -196,17 +183,9 @@ def pack(
 ) -> np.ndarray:
     """The parameter array of the law's entry points (one argument: each argument of a Numba
     call costs about 0.1 us to dispatch); see the module docstring."""
-    n = len(idx)
-    head = [float(s), 1.0 if cancel else 0.0, ke, ka, ku, det_floor, filter_a]
-    parts = [np.array(head, dtype=float)]
-    parts += [np.ascontiguousarray(g, dtype=float).reshape(-1) for g in (KP, KI, KD)]
-    parts += [np.asarray(idx, dtype=float), np.zeros(n + 1)]
-    return np.concatenate(parts)
-
-
-def pack_model(s: int, idx: np.ndarray) -> np.ndarray:
-    """``[s, idx]``: the parameters of :func:`model_acceleration`."""
-    return np.concatenate([[float(s)], np.asarray(idx, dtype=float)])
+    head = [s, cancel, ke, ka, ku, det_floor, filter_a]
+    gains = [np.ravel(g) for g in (KP, KI, KD)]
+    return np.concatenate([head, *gains, idx, np.zeros(len(idx) + 1)], dtype=float)
 
 
 def pack_lqr(
@@ -214,13 +193,11 @@ def pack_lqr(
 ) -> np.ndarray:
     """``[s, idx (n), tau* (m), q* (n), K (m, 2n) row by row]``: the parameters of
     :func:`lqr_torque` and :func:`lqr_field`."""
-    parts = [pack_model(s, idx), np.asarray(tau_star, dtype=float)]
-    parts += [np.asarray(q_star, dtype=float), np.ascontiguousarray(K, dtype=float).reshape(-1)]
-    return np.concatenate(parts)
+    return np.concatenate([[s], idx, tau_star, q_star, np.ravel(K)], dtype=float)
 
 
 # ---------------------------------------------------------------------- the one solve
-@_routine
+@_entry
 def solve(a, x):
     """x <- a^-1 x in place (a (p, p) overwritten by its LU factors, x (p, r)); returns det a.
 
@@ -380,18 +357,8 @@ def gain(GY, ke, P, at_kd, K):
 def drift_and_gain(v, s, cancel, ke, ka, ku, P, w):
     """K = k_e I + K_D Gamma M^-1 G (eq. (15) [bark0]) and S = K_D (Gamma qdd_0 + (k_a - k_u)
     Xdot qdot_u) (eq. (16) [bfS]) from [Y | qdd_0] = M^-1 [G | r] (one :func:`solve`)."""
-    M, C, gv, A, R, XA, Xdv, K, S, GY = (
-        w[0],
-        w[1],
-        w[2],
-        w[3],
-        w[4],
-        w[6],
-        w[8],
-        w[10],
-        w[11],
-        w[13],
-    )
+    M, C, gv, A, R = w[0], w[1], w[2], w[3], w[4]
+    XA, Xdv, K, S, GY = w[6], w[8], w[10], w[11], w[13]
     n = M.shape[0]
     m = n - s
     kd = ka - ku
@@ -487,15 +454,20 @@ def acceleration(v, tau, s, w, qdd):
         qdd[i] = b[i, 0]
 
 
+@_step
+def _prepared(Mu, Cp, gp, spring, v, P, full):
+    """A new workspace holding :func:`prepare`'s terms (C and K, S with ``full``), and an
+    empty torque (m,)."""
+    w = workspace(Mu.shape[0], int(P[0]))
+    prepare(Mu, Cp, gp, spring, v, P, full, full, w)
+    return w, np.empty(w[9].shape[0])
+
+
 # ---------------------------------------------------------------------- entry points
 @_entry
 def torque(Mu, Cp, gp, spring, v, z1, P):
     """(tau, det K, y_d) of eq. (14) [bark] at one state."""
-    n = Mu.shape[0]
-    s = int(P[0])
-    w = workspace(n, s)
-    prepare(Mu, Cp, gp, spring, v, P, True, True, w)
-    tau = np.empty(n - s)
+    w, tau = _prepared(Mu, Cp, gp, spring, v, P, True)
     det = exact_torque(z1, P, w, tau)
     return tau, det, w[9]
 
@@ -505,29 +477,20 @@ def tick(Mu, Cp, gp, spring, v, z_prev, y_prev, half_T, P):
     """One tick of the sampled-data PID (exact derivative): y_{d,k} (independent of z1),
     Tustin's z_k = z_{k-1} + T/2 (y_{d,k-1} + y_{d,k}) (``half_T`` = T/2; the arithmetic of
     ``PIDPBC.tustin``) and the torque at z_k. Returns (tau, det K, z_k, y_{d,k})."""
-    n = Mu.shape[0]
-    s = int(P[0])
-    w = workspace(n, s)
-    prepare(Mu, Cp, gp, spring, v, P, True, True, w)
-    y = w[9]
-    z = z_prev + half_T * (y_prev + y)
-    tau = np.empty(n - s)
+    w, tau = _prepared(Mu, Cp, gp, spring, v, P, True)
+    z = z_prev + half_T * (y_prev + w[9])
     det = exact_torque(z, P, w, tau)
-    return tau, det, z, y
+    return tau, det, z, w[9]
 
 
 @_entry
 def held_tick(Mu, Cp, gp, spring, v, z_prev, y_prev, half_T, P):
     """The anti-windup of ``DiscretePIDPBC`` on a held integrator: (tau at z_{k-1}, z_k,
     tau at z_k), Tustin's z_k as in :func:`tick`; one pass of the law solved at both z."""
-    n = Mu.shape[0]
-    s = int(P[0])
-    w = workspace(n, s)
-    prepare(Mu, Cp, gp, spring, v, P, True, True, w)
-    held = np.empty(n - s)
+    w, held = _prepared(Mu, Cp, gp, spring, v, P, True)
     exact_torque(z_prev, P, w, held)
     z = z_prev + half_T * (y_prev + w[9])
-    tau = np.empty(n - s)
+    tau = np.empty(held.shape[0])
     exact_torque(z, P, w, tau)
     return held, z, tau
 
@@ -535,11 +498,7 @@ def held_tick(Mu, Cp, gp, spring, v, z_prev, y_prev, half_T, P):
 @_entry
 def filtered(Mu, gp, spring, v, z1, z2, P):
     """(tau, y_d) of eq. (17) [appdif] at one state (M and gravity only)."""
-    n = Mu.shape[0]
-    s = int(P[0])
-    w = workspace(n, s)
-    prepare(Mu, Mu, gp, spring, v, P, False, False, w)
-    tau = np.empty(n - s)
+    w, tau = _prepared(Mu, Mu, gp, spring, v, P, False)
     filtered_torque(z1, z2, P, w, tau)
     return tau, w[9]
 
@@ -685,19 +644,6 @@ def evaluate_many(MU, C, G, SPR, V, Z1, P, with_c, out):
                 ha += e[i] * M[s + i, s + j] * e[j]
         quad[k, 0] = 0.5 * hu
         quad[k, 1] = 0.5 * ha
-
-
-@_entry
-def model_acceleration(Mu, Cp, gp, spring, v, tau, H):
-    """qdd (n,) paper order, M qdd + C qdot + grad V = G tau, from Pinocchio's crba, C and
-    gravity; H = ``[s, idx]`` (:func:`pack_model`)."""
-    n = Mu.shape[0]
-    s = int(H[0])
-    w = workspace(n, s)
-    gather(Mu, Cp, gp, spring, H, 1, True, w)
-    qdd = np.empty(n)
-    acceleration(v, tau, s, w, qdd)
-    return qdd
 
 
 # ---------------------------------------------------------------------- the LQR baseline

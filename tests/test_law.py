@@ -10,12 +10,14 @@ states, the model's and the LQR's acceleration) is checked to a stated relative 
 
 from __future__ import annotations
 
+import functools
 import importlib
 import re
 import warnings
 from pathlib import Path
 
 import law_oracle as oracle
+import numba
 import numpy as np
 import pytest
 
@@ -214,10 +216,30 @@ def _aba_no_springs(robot, q, v, tau):
     return np.array(pin.aba(robot.model, robot.data, qp, vp, fp))[robot.velocity_index]
 
 
+@functools.cache
+def _model_acceleration():
+    """qdd (n,) paper order, M qdd + C qdot + grad V = G tau, by the law's own steps
+    (:func:`law.gather`, :func:`law.acceleration`) compiled into one call; H = ``[s, idx]``."""
+    law.load()
+
+    @numba.njit
+    def model_acceleration(Mu, Cp, gp, spring, v, tau, H):
+        n = Mu.shape[0]
+        s = int(H[0])
+        w = law.workspace(n, s)
+        law.gather(Mu, Cp, gp, spring, H, 1, True, w)
+        qdd = np.empty(n)
+        law.acceleration(v, tau, s, w, qdd)
+        return qdd
+
+    return model_acceleration
+
+
 @pytest.mark.parametrize("name", BUNDLED)
 def test_model_acceleration_is_pin_aba(name):
+    """law.acceleration (the model in the compiled fields), springs included, is pin.aba's."""
     robot = pp.load_model(name)
-    H_ = law.pack_model(robot.s, robot.velocity_index)
+    H_ = np.concatenate([[robot.s], robot.velocity_index]).astype(float)
     rng = np.random.default_rng(7)
     for _ in range(TRIALS):
         q, v, tau = (
@@ -225,7 +247,7 @@ def test_model_acceleration_is_pin_aba(name):
             rng.normal(0, 1, robot.n),
             rng.normal(0, 3, robot.m),
         )
-        qdd = law.model_acceleration(*robot.pinocchio_terms(q, v), v, tau, H_)
+        qdd = _model_acceleration()(*robot.pinocchio_terms(q, v), v, tau, H_)
         assert _close(qdd, robot.forward_dynamics(q, v, tau)), name
 
 
