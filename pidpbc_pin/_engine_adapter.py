@@ -61,6 +61,9 @@ Tick: TypeAlias = Callable[
     tuple[FloatArray, FloatArray, FloatArray],
 ]
 
+#: ``(M upper triangle, C, gravity, spring force)``: the dynamics terms the compiled law takes
+_Terms: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
 #: the simulation caches on an instance, bound to its form and rebuilt after unpickling
 _CACHES = ("_law", "_last_det", "control_unchecked", "_sampled_fast", "_field")
 
@@ -84,7 +87,6 @@ if TYPE_CHECKING:
         _n: int
         _P: FloatArray
         _det_floor: float
-        _zero_n: FloatArray
 
         def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray: ...
         def det_gain(self, q: ArrayLike) -> float: ...
@@ -134,23 +136,30 @@ class SampledTick(_Host):
         return tau, yd, float(detK)
 
     @property
-    def _plain_evaluate(self) -> bool:
-        # a subclass that overrides evaluate() is reached through it
-        plain = self.__dict__.get("_plain")
-        if plain is None:
-            plain = self.__dict__["_plain"] = type(self).evaluate is SampledTick.evaluate
-        return plain
+    def plain_evaluate(self) -> bool:
+        """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
+        :mod:`pidpbc_pin.law`), False for a subclass that overrides it: the compiled paths
+        then step aside, and the diagnostics evaluate the law sample by sample through
+        :meth:`control`."""
+        return type(self).evaluate is SampledTick.evaluate
 
     @property
     def _compiled(self) -> bool:
         """The compiled law of :mod:`pidpbc_pin.law` serves the engine: the integrator form
         of the exact derivative, with PIDPBC's own :meth:`evaluate`."""
-        return self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate
+        return self.form == "integrator" and self.derivative == "exact" and self.plain_evaluate
 
     @property
     def _pinocchio_only(self) -> bool:
         """The compiled law takes Pinocchio's terms as they are: no springs, nq = nv."""
         return not (self.robot.has_continuous_joints or self.robot.has_springs)
+
+    def _terms(self) -> Callable[[np.ndarray, np.ndarray], _Terms]:
+        """(q, v) -> (M upper triangle, C, gravity, spring force) for the compiled law:
+        :func:`_pinocchio_calls` where Pinocchio's terms serve as they are, else
+        :meth:`Robot.pinocchio_terms`."""
+        robot = self.robot
+        return _pinocchio_calls(robot) if self._pinocchio_only else robot.pinocchio_terms
 
     def _parts(self, q: ArrayLike, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         """(z1, z2) of xi: z1 integrated or eq. (24) [z11] at q; z2 of the filtered derivative."""
@@ -245,17 +254,16 @@ class SampledTick(_Host):
         if not (self._compiled and self._pinocchio_only):
             return None
         law.load()
-        kernel, tick, terms = law.torque, law.tick, _pinocchio_calls(self.robot)
-        zero, P, floor = self._zero_n, self._P, self._det_floor
+        kernel, tick, terms = law.torque, law.tick, self._terms()
+        P, floor = self._P, self._det_floor
 
         def fast_tick(
             q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            Mu, C, g = terms(q, v)
             if memory is None:  # the first tick: no update
-                tau, detK, y_k = kernel(Mu, C, g, zero, v, z, P)
+                tau, detK, y_k = kernel(*terms(q, v), v, z, P)
             else:
-                tau, detK, z, y_k = tick(Mu, C, g, zero, v, z, memory, 0.5 * T, P)
+                tau, detK, z, y_k = tick(*terms(q, v), v, z, memory, 0.5 * T, P)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), float(detK))  # for stop_margin
@@ -412,23 +420,10 @@ class EngineAdapter(SampledTick):
         if not self._compiled:
             return self.control
         law.load()
-        if not self._pinocchio_only:
-
-            def checked_law(
-                q: np.ndarray, v: np.ndarray, xi: np.ndarray
-            ) -> tuple[FloatArray, FloatArray]:
-                tau, detK, yd = self._torque_exact(q, v, xi)
-                self.check_det(q, detK)
-                self._last_det = (q.copy(), detK)
-                return tau, yd
-
-            return checked_law
-        kernel, terms = law.torque, _pinocchio_calls(self.robot)
-        zero, P, floor = self._zero_n, self._P, self._det_floor
+        kernel, terms, P, floor = law.torque, self._terms(), self._P, self._det_floor
 
         def fast_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
-            Mu, C, g = terms(q, v)
-            tau, detK, yd = kernel(Mu, C, g, zero, v, xi, P)
+            tau, detK, yd = kernel(*terms(q, v), v, xi, P)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), detK)
@@ -448,13 +443,6 @@ class EngineAdapter(SampledTick):
         note = (self.__dict__, "_last_det", last)
         law.load()
         return _kernels.pinocchio_field(self.robot, law.field, pack, note, law.field_many)
-
-    @property
-    def plain_evaluate(self) -> bool:
-        """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
-        :mod:`pidpbc_pin.law`), False for a subclass that overrides it: the diagnostics then
-        evaluate the law sample by sample through :meth:`control`."""
-        return self._plain_evaluate
 
     @property
     def plain_sampled_update(self) -> bool:
@@ -607,17 +595,17 @@ class EngineAdapter(SampledTick):
 
 
 # ---------------------------------------------------------------------------- the closures
-def _pinocchio_calls(
-    robot: Robot,
-) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(q, v) -> (M upper triangle, C, gravity) from one call each of ``pin.crba``,
-    ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity`` on the robot's data,
-    every lookup done once (q, v in the paper's order, mapped to Pinocchio's)."""
+def _pinocchio_calls(robot: Robot) -> Callable[[np.ndarray, np.ndarray], _Terms]:
+    """(q, v) -> (M upper triangle, C, gravity, zero spring force) from one call each of
+    ``pin.crba``, ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity`` on the
+    robot's data, every lookup done once (q, v in the paper's order, mapped to Pinocchio's;
+    no springs, nq = nv)."""
     model, data, inv = robot.model, robot.data, robot.tangent_index
     crba, coriolis, gravity = pin.crba, pin.computeCoriolisMatrix, pin.computeGeneralizedGravity
+    zero = np.zeros(robot.n)
 
-    def terms(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def terms(q: np.ndarray, v: np.ndarray) -> _Terms:
         qp, vp = (q, v) if inv is None else (q[inv], v[inv])
-        return crba(model, data, qp), coriolis(model, data, qp, vp), gravity(model, data, qp)
+        return crba(model, data, qp), coriolis(model, data, qp, vp), gravity(model, data, qp), zero
 
     return terms

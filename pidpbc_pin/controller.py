@@ -113,17 +113,13 @@ ROOT_XTOL = 1e-15
 
 def _gain_array(name: str, value: object) -> FloatArray:
     """A gain as a float64 array (0-d or 2-d), refusing bools, text and non-numbers."""
+    what = f"gain {name} must be a real number or a square matrix of real numbers, got"
     if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
-        raise GainError(
-            f"gain {name} must be a real number or a square matrix of real numbers, got "
-            f"{type(value).__name__} {value!r}"
-        )
+        raise GainError(f"{what} {type(value).__name__} {value!r}")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise GainError(
-            f"gain {name} must be a real number or a square matrix of real numbers, got {value!r}"
-        ) from exc
+        raise GainError(f"{what} {value!r}") from exc
     if np.asarray(value).dtype.kind == "b":
         raise GainError(f"gain {name} must hold real numbers, not bools, got {value!r}")
     if arr.ndim not in (0, 2) or (arr.ndim == 2 and arr.shape[0] != arr.shape[1]):
@@ -402,7 +398,6 @@ class PIDPBC(EngineAdapter):
         assumption_tol: float | None = None,
         q_star_guess: ArrayLike | None = None,
         _report: AssumptionReport | None = None,
-        _gain_warning: bool = True,
     ) -> None:
         self._set_arguments(robot, gains, cancel_potential, derivative, derivative_filter)
         check_class = validation.flag("check_class", check_class)
@@ -419,7 +414,7 @@ class PIDPBC(EngineAdapter):
         )
         self._assign_equilibrium(q)
         gain_checks.require_well_posed(self)
-        if _gain_warning and _report is None:
+        if _report is None:
             gain_checks.warn_if_not_stabilising(self)
 
     def _set_arguments(
@@ -679,21 +674,12 @@ class PIDPBC(EngineAdapter):
     ) -> PIDPBC:
         """The same controller for another equilibrium (validated; gains unchanged);
         ``"nearest"`` with ``q_star_guess`` as in :class:`PIDPBC`."""
-        new = type(self)(
-            self.robot,
-            self.gains,
-            q_star,
-            self.cancel_potential,
-            self.derivative,
-            derivative_filter=(self.filter_a, self.filter_b),
-            check_class=self.report is not None,
-            equilibrium_tol=self.equilibrium_tol,
-            assumption_tol=self.assumption_tol,
-            q_star_guess=q_star_guess,
-            _report=self.report,
-            _gain_warning=False,
+        new: PIDPBC = self.with_form(self.form)  # a copy without the caches bound to q*
+        q, new.equilibrium_note = _resolve_q_star(
+            self.robot, q_star, q_star_guess, self.equilibrium_tol
         )
-        new.form = self.form
+        new._assign_equilibrium(q)
+        gain_checks.require_well_posed(new)
         return new
 
     def integrator_jump(self, q_star_new: ArrayLike) -> FloatArray:
