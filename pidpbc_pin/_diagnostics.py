@@ -29,7 +29,6 @@ continuous integrator form) instead of a quadrature per sample.
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Iterable
 from itertools import repeat
 from typing import TYPE_CHECKING
@@ -43,7 +42,7 @@ from ._mapped import calls as _calls
 from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
 from .errors import PidPbcError
-from .robot import symmetrize_upper
+from .robot import _gauss_legendre_01, symmetrize_upper
 
 if TYPE_CHECKING:
     from ._pidpbc_like import PidPbcLike
@@ -55,16 +54,9 @@ __all__ = ["SignalBatch", "coupling_potentials", "pidpbc_diagnostics"]
 NAMES = ("u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U")
 
 
-def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """A_k^-1 b_k for stacks A (N, p, p), b (N, p)."""
-    return np.linalg.solve(A, b[..., None])[..., 0]
-
-
-def _quad(a: np.ndarray, P: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a_k^T P_k b_k for each row k (P broadcast if (p, r))."""
-    if P.ndim == 2:
-        return np.einsum("ni,ij,nj->n", a, P, b)
-    return np.einsum("ni,nij,nj->n", a, P, b)
+def _quad(a: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """a_k^T P a_k for each row k."""
+    return np.einsum("ni,ij,nj->n", a, P, a)
 
 
 class SignalBatch:
@@ -228,7 +220,8 @@ class SignalBatch:
         if extra is not None:
             assert self._M is not None
             idx = self.ctrl.robot.velocity_index
-            qdd = qdd + _solve(symmetrize_upper(self._M)[:, idx][:, :, idx], extra)
+            M = symmetrize_upper(self._M)[:, idx][:, :, idx]
+            qdd = qdd + np.linalg.solve(M, extra[..., None])[..., 0]
         return qdd
 
     def values(self, names: Iterable[str], tau: np.ndarray | None) -> dict[str, np.ndarray | None]:
@@ -266,14 +259,14 @@ class SignalBatch:
         ke, ka, ku = g.ke, g.ka, g.ku
         H_u = quad[:, 0] + Vu
         H_a = quad[:, 1]
-        half_yd = 0.5 * _quad(yd, ctrl.KD, yd)
-        H_d = ke * ku * H_u + ke * ka * H_a + half_yd + 0.5 * _quad(w, ctrl.KI, w)
+        half_yd = 0.5 * _quad(yd, ctrl.KD)
+        H_d = ke * ku * H_u + ke * ka * H_a + half_yd + 0.5 * _quad(w, ctrl.KI)
         if not ctrl.cancel_potential:
             assert Va is not None
             V0 = self._coupling() @ ctrl.potential_slope
             H_u = H_u - V0
             H_a = H_a + Va + V0
-        U = ke * (ka * H_a + ku * H_u) + half_yd + 0.5 * _quad(z1, ctrl.KI, z1)
+        U = ke * (ka * H_a + ku * H_u) + half_yd + 0.5 * _quad(z1, ctrl.KI)
         return {"H_d": H_d, "U": U}
 
 
@@ -294,38 +287,29 @@ def _potentials(
     robot: Robot, q: np.ndarray, actuated: bool
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """V_u(q_u) = V(q_u, 0) - V(0, 0) (N,) and V_a(q_a) = V(0, q_a) - V(0, 0) (N,) or None."""
-    N, n = q.shape
-    s = robot.s
+    N, n, s = len(q), robot.n, robot.s
     model, data = robot.model, robot.data
-    energy = pin.computePotentialEnergy
-    config = robot.configuration_unchecked
+    energy, config = pin.computePotentialEnergy, robot.configuration_unchecked
     V00 = float(energy(model, data, config(np.zeros(n))))
-    qu = q.copy()
-    qu[:, s:] = 0.0
-    qa = None
-    if actuated:
-        qa = q.copy()
-        qa[:, :s] = 0.0
-    if robot.has_continuous_joints:
-        QU: list[np.ndarray] | np.ndarray = [config(x) for x in qu]
-        QA: list[np.ndarray] | np.ndarray | None = None if qa is None else [config(x) for x in qa]
-    else:
-        order = slice(None) if robot.tangent_index is None else robot.tangent_index
-        QU = np.ascontiguousarray(qu[:, order])
-        QA = None if qa is None else np.ascontiguousarray(qa[:, order])
-    Vu = np.fromiter(map(energy, repeat(model, N), repeat(data, N), QU), float, N) - V00
-    Va = None
-    if QA is not None:
-        Va = np.fromiter(map(energy, repeat(model, N), repeat(data, N), QA), float, N) - V00
-    if robot.has_springs:
-        rest, k = robot.spring_rest, robot.spring_stiffness
-        d = q - rest
-        k_u, k_a = k.copy(), k.copy()
-        k_u[s:], k_a[:s] = 0.0, 0.0
-        Vu = Vu + 0.5 * np.einsum("ni,i,ni->n", d, k_u, d) - 0.5 * float(rest @ (k_u * rest))
-        if Va is not None:
-            Va = Va + 0.5 * np.einsum("ni,i,ni->n", d, k_a, d) - 0.5 * float(rest @ (k_a * rest))
-    return Vu, Va
+    order = slice(None) if robot.tangent_index is None else robot.tangent_index
+
+    def part(keep: slice) -> np.ndarray:
+        """V at q with the coordinates outside ``keep`` set to 0, minus V(0, 0)."""
+        x = np.zeros_like(q)
+        x[:, keep] = q[:, keep]
+        if robot.has_continuous_joints:
+            X: list[np.ndarray] | np.ndarray = [config(r) for r in x]
+        else:
+            X = np.ascontiguousarray(x[:, order])
+        V = np.fromiter(map(energy, repeat(model, N), repeat(data, N), X), float, N) - V00
+        if robot.has_springs:
+            rest, k = robot.spring_rest, np.zeros(n)
+            k[keep] = robot.spring_stiffness[keep]
+            d = q - rest
+            V = V + 0.5 * np.einsum("ni,i,ni->n", d, k, d) - 0.5 * float(rest @ (k * rest))
+        return V
+
+    return part(slice(None, s)), (part(slice(s, None)) if actuated else None)
 
 
 def _coupling_potential(
@@ -350,14 +334,6 @@ def _coupling_potential(
     return coupling_potentials(robot, q[:, :s])
 
 
-@functools.lru_cache(maxsize=8)
-def _gauss_legendre_01(k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Nodes and weights of the k-point Gauss-Legendre rule on [0, 1] (those of
-    :meth:`Robot.coupling_potential`), computed once."""
-    x, w = np.polynomial.legendre.leggauss(k)
-    return 0.5 * (x + 1.0), 0.5 * w
-
-
 def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     """:meth:`Robot.coupling_potential` at N points q_u (N, s) at once: (N, m).
 
@@ -376,7 +352,9 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     qu = q_u if rows is None else q_u[rows]
     if len(qu) == 0:
         return np.zeros((N, m))
-    ts, ws, bounds = _coupling_nodes(_robot.COUPLING_NODES)
+    # read at the call: the rules and tolerances are module settings of pidpbc_pin.robot
+    rules = [np.array(_gauss_legendre_01(k)).T for k in _robot.COUPLING_NODES]  # (t, w) each
+    ts = np.concatenate([t for t, _ in rules])
     nodes = np.multiply.outer(ts, qu).reshape(-1, s)  # t q_u, node-major
     if robot.has_continuous_joints:
         Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
@@ -385,17 +363,17 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
         QP = np.zeros((len(nodes) + 1, n))
         QP[:-1, robot.velocity_index[:s]] = nodes
-    Ms = _stack(_crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n))
-    au, aa = _coupling_layout(s, tuple(robot.velocity_index.tolist()))
-    # M(0)'s m_aa as Robot.mass_matrix has it (symmetrize_upper: each entry x + 0.0)
-    m_aa = Ms[-1][aa] + 0.0
-    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(qu), m, s)
+    Ms = symmetrize_upper(_stack(_crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n)))
+    pu, pa = robot.velocity_index[:s], robot.velocity_index[s:]
+    m_aa = Ms[-1][np.ix_(pa, pa)]  # M(0)'s, as Robot.mass_matrix has it
+    blocks = Ms[:-1][:, pa][:, :, pu].reshape(ts.size, len(qu), m, s)
     f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
-    terms = ws[:, None, None] * f  # w_j f_j
-    coarse, fine = (
-        np.linalg.solve(m_aa, np.add.accumulate(terms[a:b], axis=0)[-1].T).T for a, b in bounds
-    )
-    # read at the call: the tolerances are module settings of pidpbc_pin.robot
+    sums, start = [], 0
+    for t, w in rules:
+        terms = w[:, None, None] * f[start : start + len(t)]  # w_j f_j
+        sums.append(np.linalg.solve(m_aa, np.add.accumulate(terms, axis=0)[-1].T).T)
+        start += len(t)
+    coarse, fine = sums
     ok = (
         np.abs(fine - coarse) <= _robot.COUPLING_EPSABS + _robot.COUPLING_EPSREL * np.abs(fine)
     ).all(1)
@@ -407,38 +385,6 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     for r in rows[~ok]:
         out[r] = robot.coupling_potential(q_u[r])
     return out
-
-
-@functools.lru_cache(maxsize=8)
-def _coupling_layout(
-    s: int, index: tuple[int, ...]
-) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """Where crba's upper triangle holds m_au (m, s) and m_aa (m, m): (rows, columns) in
-    Pinocchio's order, for the coordinates at Pinocchio indices ``index``
-    (:attr:`Robot.velocity_index`, the s unactuated first); read-only."""
-    idx = np.array(index, dtype=np.intp)
-    pa, pu = idx[s:][:, None], idx[:s][None, :]
-    au = (np.minimum(pa, pu), np.maximum(pa, pu))
-    aa = (np.minimum(pa, idx[s:]), np.maximum(pa, idx[s:]))
-    for a in (*au, *aa):
-        a.setflags(write=False)
-    return au, aa
-
-
-@functools.lru_cache(maxsize=8)
-def _coupling_nodes(
-    counts: tuple[int, ...],
-) -> tuple[np.ndarray, np.ndarray, tuple[tuple[int, int], ...]]:
-    """The nodes and weights of the rules ``counts`` on [0, 1] end to end, and each rule's
-    slice (start, stop) of them."""
-    rules = [_gauss_legendre_01(k) for k in counts]
-    stops = np.cumsum([k for k in counts]).tolist()
-    bounds = tuple(zip([0, *stops[:-1]], stops, strict=True))
-    ts = np.concatenate([t for t, _ in rules])
-    ws = np.concatenate([w for _, w in rules])
-    ts.setflags(write=False)
-    ws.setflags(write=False)
-    return ts, ws, bounds
 
 
 def pidpbc_diagnostics(

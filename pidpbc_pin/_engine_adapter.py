@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike
 from . import _kernels, law
 from ._diagnostics import SignalBatch, pidpbc_diagnostics
 from ._lazy import lazy_type
-from ._pidpbc_like import GainsLike, PidPbcLike
+from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError, GainError
 from .iosys import controller_iosystem
 from .protocols import FloatArray
@@ -73,15 +73,10 @@ _A = TypeVar("_A", bound="EngineAdapter")
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
 
-    class _Host(Protocol):
-        """What the mixin reads of the controller it is part of (:class:`~pidpbc_pin.PIDPBC`)."""
+    class _Host(PidPbcLike, Protocol):
+        """What the mixin reads of the controller it is part of (:class:`~pidpbc_pin.PIDPBC`):
+        a :class:`PidPbcLike` and the private members below."""
 
-        robot: Robot
-        gains: GainsLike
-        KP: FloatArray
-        q_star: FloatArray
-        derivative: str
-        filter_b: float
         _m: int
         _s: int
         _n: int
@@ -89,9 +84,6 @@ if TYPE_CHECKING:
         _det_floor: float
 
         def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray: ...
-        def det_gain(self, q: ArrayLike) -> float: ...
-        def initial_integrator(self, q: ArrayLike) -> FloatArray: ...
-        def check_det(self, q: np.ndarray, detK: float) -> None: ...
         def _raise_singular(self, q: np.ndarray, detK: float) -> None: ...
         def _z1_shift(self, new: PidPbcLike) -> FloatArray: ...
         def _torque_exact(
@@ -498,7 +490,7 @@ class EngineAdapter(SampledTick):
         form do not jump."""
         out: FloatArray = np.array(xi, dtype=float)
         if self.form == "integrator":
-            out[: self._m] += self._z1_shift(cast("PidPbcLike", new))
+            out[: self._m] += self._z1_shift(new)
         return out
 
     def dissipation_rate(
@@ -556,7 +548,7 @@ class EngineAdapter(SampledTick):
         (33) [tilhd] with eq. (34) [vdph], U eq. (28) [u]
         (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
-        return pidpbc_diagnostics(cast("PidPbcLike", self), q, v, xi, tau, aux, period)
+        return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
 
     def signal_batch(
         self,
@@ -571,7 +563,7 @@ class EngineAdapter(SampledTick):
         of :meth:`control`), ``acceleration(force)`` of the model and ``values(names, tau)``
         (the fields of :meth:`diagnostics`); see :class:`pidpbc_pin._diagnostics.SignalBatch`.
         """
-        return SignalBatch(cast("PidPbcLike", self), q, v, xi, aux, period)
+        return SignalBatch(self, q, v, xi, aux, period)
 
     def controller_rates(
         self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None

@@ -61,26 +61,10 @@ def pinocchio_field(
         book[key] = value
         return kernel(Mu, C, gravity(model, data, q), x, pack)
 
-    if many is not None:
-        field.many = _field_many(robot, many, pack, perm, (book, key, value))  # type: ignore[attr-defined]
-    return field
-
-
-def _field_many(
-    robot: Any,
-    many: Callable[..., None],
-    pack: np.ndarray,
-    perm: np.ndarray | None,
-    note: tuple[dict[str, Any], str, object],
-) -> FieldMany:
-    """The ``field.many`` of :func:`pinocchio_field`."""
-    n, model, data = robot.n, robot.model, robot.data
-    coriolis, gravity = pin.computeCoriolisMatrix, pin.computeGeneralizedGravity
-    book, key, value = note
-
     def field_many(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        assert many is not None
         B = X.shape[0]
-        XP = X[:, : 2 * n] if perm is None else X[:, perm]  # (q, qdot), Pinocchio's order
+        XP = X[:, :n2] if perm is None else X[:, perm]  # (q, qdot), Pinocchio's order
         Q, V = list(XP[:, :n]), list(XP[:, n:])
         MU = stack(crba_calls(model, data, Q), (B, n, n))
         C = stack(calls(coriolis, model, data, Q, V), (B, n, n))
@@ -90,4 +74,6 @@ def _field_many(
         many(MU, C, G, X, pack, out, ok)
         return out, ok
 
-    return field_many
+    if many is not None:
+        field.many = field_many  # type: ignore[attr-defined]
+    return field

@@ -43,30 +43,18 @@ class PidPbcLike(Protocol):
     point, the law's packed parameters and the protocol's ``control``."""
 
     robot: Robot
+    KP: FloatArray
+    KI: FloatArray
+    KD: FloatArray
+    q_star: FloatArray  # (q_u*, q_a*)
+    derivative: str  # "exact" or "filtered"
+    form: str  # "integrator" or "static"
+    cancel_potential: bool
+    filter_a: float  # a, b [1/s] of eq. (17) [appdif]
+    filter_b: float
 
     @property
     def gains(self) -> GainsLike: ...
-
-    @property
-    def KP(self) -> FloatArray: ...
-
-    @property
-    def KI(self) -> FloatArray: ...
-
-    @property
-    def KD(self) -> FloatArray: ...
-
-    @property
-    def q_star(self) -> FloatArray: ...
-
-    @property
-    def derivative(self) -> str: ...
-
-    @property
-    def form(self) -> str: ...
-
-    @property
-    def cancel_potential(self) -> bool: ...
 
     @property
     def coupling_potential_star(self) -> FloatArray: ...
@@ -86,12 +74,6 @@ class PidPbcLike(Protocol):
     def control(
         self, q: ArrayLike, v: ArrayLike, xi: ArrayLike
     ) -> tuple[FloatArray, FloatArray]: ...
-
-    @property
-    def filter_a(self) -> float: ...
-
-    @property
-    def filter_b(self) -> float: ...
 
     def nonlinear_gain(self, q: ArrayLike) -> FloatArray: ...
 
