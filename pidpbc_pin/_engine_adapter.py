@@ -89,9 +89,6 @@ if TYPE_CHECKING:
         def _torque_exact(
             self, q: np.ndarray, v: np.ndarray, z1: np.ndarray
         ) -> tuple[np.ndarray, float, np.ndarray]: ...
-        def _torque_filtered(
-            self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None
-        ) -> np.ndarray: ...
 
 else:
     _Host = object
@@ -113,19 +110,25 @@ class SampledTick(_Host):
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """(tau, y_d, det K) in one pass over the dynamics: what a simulator needs each step.
 
-        det K is ``nan`` for the filtered derivative (no K to invert).
+        The exact derivative (eq. (14) [bark]) raises :class:`~pidpbc_pin.GainError` where
+        K(q_u) is singular (:meth:`check_det`); det K is ``nan`` for the filtered derivative
+        (eq. (17) [appdif], :func:`pidpbc_pin.law.filtered`; no K to invert), which needs z2.
         """
-        robot = self.robot
+        robot, m = self.robot, self._m
         q = robot.check_vector(q)
         v = robot.check_vector(v, "v")
-        z1 = robot.check_vector(np.atleast_1d(z1), "z1", self._m)
-        if self.derivative == "filtered":
-            z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
-            tau = self._torque_filtered(q, v, z1, z2)
-            return tau, self.y_d(q, v), float("nan")
-        tau, detK, yd = self._torque_exact(q, v, z1)
-        self.check_det(q, detK)
-        return tau, yd, float(detK)
+        z1 = robot.check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", m)
+        if self.derivative == "exact":
+            tau, detK, yd = self._torque_exact(q, v, z1)
+            self.check_det(q, detK)
+            return tau, yd, float(detK)
+        if z2 is None:
+            raise ConfigurationError("derivative='filtered' needs the filter state z2")
+        z2 = robot.check_vector(np.atleast_1d(z2), "z2", m)
+        Mu, _, gp, spring = robot.pinocchio_terms(q, v)
+        law.load()
+        tau, yd = law.filtered(Mu, gp, spring, v, z1, z2, self._P)
+        return tau, yd, float("nan")
 
     @property
     def plain_evaluate(self) -> bool:

@@ -137,7 +137,9 @@ def _gain_array(name: str, value: object) -> FloatArray:
     return arr
 
 
-def _as_matrix(name: str, value: object, m: int) -> FloatArray:
+def _as_matrix(name: str, value: object, m: int, definite: bool) -> FloatArray:
+    """A gain matrix (m, m) (a scalar: that multiple of I), symmetric and positive definite
+    (``definite``: K_P, K_I) or semi-definite (K_D)."""
     arr = _gain_array(name, value)
     if arr.ndim == 0:
         arr = float(arr) * np.eye(m)
@@ -146,6 +148,18 @@ def _as_matrix(name: str, value: object, m: int) -> FloatArray:
     atol = GAIN_SYMMETRY_RTOL * max(1.0, float(np.abs(arr).max()))
     if not np.allclose(arr, arr.T, rtol=0, atol=atol):
         raise GainError(f"gain {name} must be symmetric")
+    w = np.linalg.eigvalsh(arr)
+    if definite and w[0] <= 0.0:
+        raise GainError(f"gain {name} must be positive definite (smallest eigenvalue {w[0]:.3g})")
+    if definite and w[0] < 1.0 / GAIN_BOUND:
+        raise GainError(
+            f"gain {name} has smallest eigenvalue {w[0]:.3g}, below "
+            f"{1.0 / GAIN_BOUND:g} (1 / GAIN_BOUND): its inverse would overflow float64"
+        )
+    if not definite and w[0] < -GAIN_SYMMETRY_RTOL * max(1.0, float(np.abs(w).max())):
+        raise GainError(
+            f"gain {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
+        )
     return arr
 
 
@@ -293,25 +307,7 @@ class Gains:
 
     def matrices(self, m: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(KP, KI, KD) as (m, m) arrays, validated (KP, KI > 0, KD >= 0)."""
-        KP = _as_matrix("KP", self.KP, m)
-        KI = _as_matrix("KI", self.KI, m)
-        KD = _as_matrix("KD", self.KD, m)
-        for name, mat, strict in (("KP", KP, True), ("KI", KI, True), ("KD", KD, False)):
-            w = np.linalg.eigvalsh(mat)
-            scale = max(1.0, float(np.abs(w).max()))
-            if strict and w[0] <= 0.0:
-                raise GainError(
-                    f"gain {name} must be positive definite (smallest eigenvalue {w[0]:.3g})"
-                )
-            if strict and w[0] < 1.0 / GAIN_BOUND:
-                raise GainError(
-                    f"gain {name} has smallest eigenvalue {w[0]:.3g}, below "
-                    f"{1.0 / GAIN_BOUND:g} (1 / GAIN_BOUND): its inverse would overflow float64"
-                )
-            if not strict and w[0] < -GAIN_SYMMETRY_RTOL * scale:
-                raise GainError(
-                    f"gain {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
-                )
+        KP, KI, KD = (_as_matrix(k, getattr(self, k), m, k != "KD") for k in ("KP", "KI", "KD"))
         return KP, KI, KD
 
     def replace(self, **changes: ArrayLike) -> Gains:
@@ -604,26 +600,7 @@ class PIDPBC(EngineAdapter):
         Raises:
             GainError: K(q_u) singular at this state (A5 violated), naming q and det K.
         """
-        robot = self.robot
-        q = robot.check_vector(q)
-        v = robot.check_vector(v, "v")
-        z1 = robot.check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", self._m)
-        if self.derivative == "exact":
-            tau, detK, _ = self._torque_exact(q, v, z1)
-            self.check_det(q, detK)
-            return tau
-        z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
-        return self._torque_filtered(q, v, z1, z2)
-
-    def _torque_filtered(
-        self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None
-    ) -> np.ndarray:
-        """Eq. appdif: k_e u = -K_P y_d - K_I z1 - K_D a (y_d - z2)."""
-        if z2 is None:
-            raise ConfigurationError("derivative='filtered' needs the filter state z2")
-        Mu, _, gp, spring = self.robot.pinocchio_terms(q, v)
-        law.load()
-        return law.filtered(Mu, gp, spring, v, z1, z2, self._P)[0]
+        return EngineAdapter.evaluate(self, q, v, z1, z2)[0]  # PIDPBC's own law
 
     def check_det(self, q: np.ndarray, detK: float) -> None:
         """Raise :class:`~pidpbc_pin.GainError` naming q when det K(q_u) = ``detK`` is below
