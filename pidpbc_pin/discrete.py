@@ -55,7 +55,6 @@ the torque and leaves z1 to the paper's integrator.
 from __future__ import annotations
 
 import copy
-import math
 from typing import TypeAlias
 
 import numpy as np
@@ -65,11 +64,9 @@ from numpy.typing import ArrayLike
 from . import law, validation
 from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError
+from .protocols import TorqueLimits
 from .robot import Robot
 
-#: What ``torque_limits`` accepts: None, "urdf", a bound b (scalar or (m,)) for [-b, b], or a
-#: pair (lower, upper) of (m,) arrays [N or N m].
-TorqueLimits: TypeAlias = str | ArrayLike | tuple[ArrayLike, ArrayLike] | None
 #: One evaluation of the dynamics: (M upper triangle, C, gravity, spring force).
 _Dynamics: TypeAlias = "tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]"
 
@@ -106,11 +103,8 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
     )
     if isinstance(torque_limits, str) and torque_limits == "urdf":
         effort = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
-        bad = [
-            j
-            for j, e in zip(robot.actuated_joints, effort, strict=True)
-            if not (math.isfinite(e) and e > 0)
-        ]
+        ok = np.isfinite(effort) & (effort > 0)
+        bad = [j for j, good in zip(robot.actuated_joints, ok, strict=True) if not good]
         if bad:
             raise ConfigurationError(
                 "torque_limits='urdf' needs a finite positive <limit effort> on every actuated "
@@ -128,10 +122,10 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
         hi = np.broadcast_to(arr, (m,)).copy()
         lo = -hi
     elif arr.shape == (2, m) or (arr.shape == (2,) and m == 1):
-        lo, hi = arr.reshape(2, m)[0].copy(), arr.reshape(2, m)[1].copy()
+        lo, hi = arr.reshape(2, m).copy()
     else:
         raise ConfigurationError(f"{what}; got shape {arr.shape}")
-    if np.any(np.isnan(lo)) or np.any(np.isnan(hi)) or not np.all(lo < hi):
+    if not np.all(lo < hi):  # also catches NaN
         raise ConfigurationError(f"{what}, with lower < upper and no NaN; got {torque_limits!r}")
     if not (np.all(lo <= 0.0) and np.all(hi >= 0.0)):
         raise ConfigurationError(
@@ -260,26 +254,25 @@ class DiscretePIDPBC:
             q0: configuration (n,) [m]/[rad]; v0: velocity (n,), default zero.
             z1, z2: explicit initial states (m,) instead of the defaults.
         """
-        state_vector = validation.state_vector
         c = self._ctrl
         robot = c.robot
-        q0 = state_vector(robot, q0, "q0")
-        v0 = np.zeros(self._n) if v0 is None else state_vector(robot, v0, "v0")
-        z1v = (
-            np.asarray(c.initial_integrator(q0), dtype=float)
-            if z1 is None
-            else state_vector(robot, np.atleast_1d(z1) if _numeric(z1) else z1, "z1", self._m)
-        )
+        q0 = validation.state_vector(robot, q0, "q0")
+        v0 = np.zeros(self._n) if v0 is None else validation.state_vector(robot, v0, "v0")
+        if z2 is not None and c.derivative != "filtered":
+            raise ConfigurationError("z2 is only for derivative='filtered'")
+
+        def given(z: ArrayLike, what: str) -> np.ndarray:
+            z = np.atleast_1d(z) if _numeric(z) else z
+            return validation.state_vector(robot, z, what, self._m)
+
+        z1v = np.asarray(c.initial_integrator(q0), dtype=float) if z1 is None else given(z1, "z1")
+        z2v = None
         if c.derivative == "filtered":
             z2v = (
                 np.asarray(c.initial_filter_state(q0, v0), dtype=float)
                 if z2 is None
-                else state_vector(robot, np.atleast_1d(z2) if _numeric(z2) else z2, "z2", self._m)
+                else given(z2, "z2")
             )
-        elif z2 is not None:
-            raise ConfigurationError("z2 is only for derivative='filtered'")
-        else:
-            z2v = None
         self._z1 = self._z1_pid = z1v.copy()
         self._z2 = z2v
         self._y_prev = None
@@ -310,14 +303,13 @@ class DiscretePIDPBC:
             ConfigurationError: q or v not n finite numbers (the state is left unchanged).
             GainError: K(q_u) singular at q (A5 fails there; the state is left unchanged).
         """
-        q = self._vector(q, "q")
-        v = self._vector(v, "v")
+        check = self._ctrl.robot.check_vector
+        q, v = check(q, "q"), check(v, "v")
         if not self._started:
             self.reset(q, v)
         # the paper's tick is the engine's: the controller's own sampled update
-        tau, xi, y = self._ctrl.sampled_update_unchecked(
-            q, v, self._state(self._z1_pid, self._z2), self.dt, self._y_prev
-        )
+        xi = self._z1_pid if self._z2 is None else np.concatenate([self._z1_pid, self._z2])
+        tau, xi, y = self._ctrl.sampled_update_unchecked(q, v, xi, self.dt, self._y_prev)
         m = self._m
         z1_pid = xi[:m].copy()
         z2 = None if self._z2 is None else xi[m:].copy()
@@ -334,10 +326,6 @@ class DiscretePIDPBC:
         self.ticks += 1
         return tau
 
-    def _state(self, z1: np.ndarray, z2: np.ndarray | None) -> np.ndarray:
-        """The controller's state xi = (z1[, z2]) of :meth:`PIDPBC.sampled_update`."""
-        return z1 if z2 is None else np.concatenate([z1, z2])
-
     def _clamp(
         self,
         q: np.ndarray,
@@ -353,12 +341,7 @@ class DiscretePIDPBC:
         if self._y_prev is None:  # no integration at the first tick: z1 = z1_pid
             return z1_pid, tau_pid, False
         terms = self._tick_terms(q, v) if self._fast else None
-        if self._z1 is self._z1_pid:  # the applied integrator is the paper's: its update
-            # and its torque are the tick's (where they are equal arrays but not the same,
-            # the branches below compute the same numbers)
-            z1_new, tau_new = z1_pid, tau_pid
-            tau_old = self._law(terms, q, v, self._z1, z2)
-        elif terms is not None:  # the tick's arithmetic on the applied integrator
+        if terms is not None:  # the tick's arithmetic on the applied integrator
             tau_old, z1_new, tau_new = self._applied_tick(terms, v)
         else:
             z1_new = self._ctrl.tustin(self._z1, self._y_prev, y, self.dt)
@@ -370,9 +353,6 @@ class DiscretePIDPBC:
         return z1_new, tau_new, False
 
     # ------------------------------------------------------------------ the law
-    def _vector(self, x: object, what: str) -> np.ndarray:
-        return self._ctrl.robot.check_vector(x, what)
-
     def _tick_terms(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
         """The dynamics terms of this tick's state for the clamp: read back from the private
         ``pin.Data``, where the tick left them (:meth:`Robot.last_pinocchio_terms

@@ -145,13 +145,12 @@ def closed_loop_iosystem(
         ConfigurationError: the plant's joints differ from the controller's.
     """
     ct = python_control("closed_loop_iosystem()")
-    robot = ctrl.robot if plant is None else plant
-    if tuple(robot.coordinate_names) != tuple(ctrl.robot.coordinate_names) or robot.m != (
-        ctrl.robot.m
-    ):
+    own = ctrl.robot
+    robot = own if plant is None else plant
+    if (tuple(robot.coordinate_names), robot.m) != (tuple(own.coordinate_names), own.m):
         raise ConfigurationError(
             f"the plant's coordinates {robot.coordinate_names} (m = {robot.m}) differ from the "
-            f"controller's {ctrl.robot.coordinate_names} (m = {ctrl.robot.m})"
+            f"controller's {own.coordinate_names} (m = {own.m})"
         )
     plant_sys = robot_iosystem(robot, damping=damping, name="plant")
     to_iosystem = getattr(ctrl, "to_iosystem", None)
@@ -160,13 +159,9 @@ def closed_loop_iosystem(
     else:
         ctrl_sys = controller_iosystem(ctrl, states=states, name="controller")
     q_names, v_names, tau_names = signal_names(robot)
+    signals = q_names + v_names + tau_names
     return ct.interconnect(
-        [plant_sys, ctrl_sys],
-        inplist=[],
-        inputs=[],
-        outlist=q_names + v_names + tau_names,
-        outputs=q_names + v_names + tau_names,
-        name=name,
+        [plant_sys, ctrl_sys], inplist=[], inputs=[], outlist=signals, outputs=signals, name=name
     )
 
 

@@ -32,10 +32,6 @@ from .simulation import Controller, Trajectory, simulate
 __all__ = ["SEC_6_2", "Scenario"]
 
 
-def _frozen(mapping: Mapping[str, Any]) -> Mapping[str, Any]:
-    return MappingProxyType(dict(mapping))
-
-
 @dataclass(frozen=True)
 class Scenario:
     """A closed-loop simulation of the paper: robot, gains, equilibria, initial state, horizon.
@@ -72,8 +68,8 @@ class Scenario:
     sweeps: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "operating_range", _frozen(self.operating_range))
-        object.__setattr__(self, "sweeps", _frozen(self.sweeps))
+        for name in ("operating_range", "sweeps"):  # read-only copies
+            object.__setattr__(self, name, MappingProxyType(dict(getattr(self, name))))
 
     def robot(self) -> Robot:
         """A fresh copy of the bundled robot (:func:`pidpbc_pin.load_model`)."""
