@@ -457,17 +457,15 @@ class PIDPBC(EngineAdapter):
         s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
         s, m = self._s, self._m
         self.q_star = q_star.copy()
-        self.q_star.setflags(write=False)
         self._VN_star = self.robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
-        self._VN_star.setflags(write=False)
         # grad V_a at the equilibrium: s_a under A8 (constant).
         self._s_a = self.robot.potential_gradient(q_star)[s:].copy()
-        self._s_a.setflags(write=False)
         if self.cancel_potential:
             self._z1_eq = np.zeros(m)
         else:
             self._z1_eq = -self.gains.ke * np.linalg.solve(self.KI, self._s_a)
-        self._z1_eq.setflags(write=False)
+        for arr in (self.q_star, self._VN_star, self._s_a, self._z1_eq):
+            arr.setflags(write=False)
 
     @property
     def coupling_potential_star(self) -> FloatArray:
@@ -557,25 +555,19 @@ class PIDPBC(EngineAdapter):
         (:func:`pidpbc_pin.law.drift_and_gain`)."""
         return self._law_terms(q, v)[8][0]
 
-    def _law_terms(
-        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike | None = None, with_c: bool = True
-    ) -> tuple[FloatArray, ...]:
-        """Every term of the law at one state, as stacks of one row:
+    def _law_terms(self, q: ArrayLike, v: ArrayLike, with_c: bool = True) -> tuple[FloatArray, ...]:
+        """Every term of the law at one state and z1 = 0, as stacks of one row:
         :func:`pidpbc_pin.law.evaluate_many`'s (tau, det K, y_d, K, M^-1 G, a, grad V, quad,
-        S). z1 defaults to 0; without C (``with_c`` false) tau, a and S are NaN."""
+        S); without C (``with_c`` false) tau, a and S are NaN."""
         robot = self.robot
         q = robot.check_vector(q)
         v = robot.check_vector(v, "v")
-        z = (
-            np.zeros(self._m)
-            if z1 is None
-            else robot.check_vector(np.atleast_1d(z1), "z1", self._m)
-        )
         Mu, C, gp, spring = robot.pinocchio_terms(q, v)
         out = law.evaluate_outputs(1, self._n, self._m)
+        z1 = np.zeros((1, self._m))
         law.load()
         law.evaluate_many(
-            Mu[None], C[None], gp[None], spring[None], v[None], z[None], self._P, with_c, out
+            Mu[None], C[None], gp[None], spring[None], v[None], z1, self._P, with_c, out
         )
         return out
 
