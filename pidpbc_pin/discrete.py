@@ -338,15 +338,21 @@ class DiscretePIDPBC:
         """Conditional integration of the applied z1 while the torque of the paper's
         integrator is out of limits: (z1, unclipped tau, frozen)."""
         lo, hi = self._limits  # type: ignore[misc]
-        if self._y_prev is None:  # no integration at the first tick: z1 = z1_pid
+        c, z0, y0 = self._ctrl, self._z1, self._y_prev
+        if y0 is None:  # no integration at the first tick: z1 = z1_pid
             return z1_pid, tau_pid, False
-        terms = self._tick_terms(q, v) if self._fast else None
-        if terms is not None:  # the tick's arithmetic on the applied integrator
-            tau_old, z1_new, tau_new = self._applied_tick(terms, v)
-        else:
-            z1_new = self._ctrl.tustin(self._z1, self._y_prev, y, self.dt)
-            tau_new = self._law(terms, q, v, z1_new, z2)
-            tau_old = self._law(terms, q, v, self._z1, z2)
+        if self._fast:
+            # the tick's arithmetic on the applied integrator, in one compiled call on this
+            # tick's terms (pidpbc_pin.law.held_tick): (tau at z0, Tustin's z1_k as in
+            # PIDPBC.tustin and law.tick, tau at z1_k); det K is the tick's (q alone)
+            terms = self._tick_terms(q, v)
+            tau_old, z1_new, tau_new = law.held_tick(
+                *terms, v, z0, y0, 0.5 * self.dt, c.law_parameters
+            )
+        else:  # the filtered derivative: the law of eq. (17) [appdif] at both values
+            z1_new = c.tustin(z0, y0, y, self.dt)
+            tau_new = np.asarray(c.evaluate(q, v, z1_new, z2)[0], dtype=float)
+            tau_old = np.asarray(c.evaluate(q, v, z0, z2)[0], dtype=float)
         outward = ((tau_new > hi) & (tau_new > tau_old)) | ((tau_new < lo) & (tau_new < tau_old))
         if np.any(outward):
             return self._z1, tau_old, True  # held (an array no tick writes in place)
@@ -360,36 +366,6 @@ class DiscretePIDPBC:
         from a new pass (one call each of crba, Coriolis, gravity)."""
         robot = self._ctrl.robot
         return robot.last_pinocchio_terms(q) if self._reuse_terms else robot.pinocchio_terms(q, v)
-
-    def _applied_tick(
-        self, terms: _Dynamics, v: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(tau at the held z1, z1_k, tau at z1_k) for the applied integrator in one compiled
-        call on this tick's terms (:func:`pidpbc_pin.law.held_tick`): the law at z1,
-        Tustin's update (the arithmetic of :meth:`PIDPBC.tustin` and of
-        :func:`pidpbc_pin.law.tick`) and the law at z1_k. det K is the tick's (it depends on
-        q alone), checked there."""
-        c = self._ctrl
-        Mu, C, gp, spring = terms
-        z0, y0 = self._z1, self._y_prev
-        return law.held_tick(Mu, C, gp, spring, v, z0, y0, 0.5 * self.dt, c.law_parameters)
-
-    def _law(
-        self,
-        terms: _Dynamics | None,
-        q: np.ndarray,
-        v: np.ndarray,
-        z1: np.ndarray,
-        z2: np.ndarray | None,
-    ) -> np.ndarray:
-        """tau of eq. (14) [bark] (or (17) [appdif]) for the integrator value z1."""
-        c = self._ctrl
-        if terms is None:
-            return np.asarray(c.evaluate(q, v, z1, z2)[0], dtype=float)
-        Mu, C, gp, spring = terms  # the compiled torque kernel on this tick's terms
-        tau, detK, _ = law.torque(Mu, C, gp, spring, v, z1, c.law_parameters)
-        c.check_det(q, detK)
-        return tau
 
 
 def _numeric(x: object) -> bool:
