@@ -363,10 +363,12 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
         QP = np.zeros((len(nodes) + 1, n))
         QP[:-1, robot.velocity_index[:s]] = nodes
-    Ms = symmetrize_upper(_stack(_crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n)))
+    Ms = _stack(_crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n))
     pu, pa = robot.velocity_index[:s], robot.velocity_index[s:]
-    m_aa = Ms[-1][np.ix_(pa, pa)]  # M(0)'s, as Robot.mass_matrix has it
-    blocks = Ms[:-1][:, pa][:, :, pu].reshape(ts.size, len(qu), m, s)
+    m_aa = symmetrize_upper(Ms[-1])[np.ix_(pa, pa)]  # M(0)'s, as Robot.mass_matrix has it
+    # m_au (m, s) from crba's upper triangle, where entry (a, u) sits at (min, max)
+    au = (np.minimum.outer(pa, pu), np.maximum.outer(pa, pu))
+    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(qu), m, s)
     f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
     sums, start = [], 0
     for t, w in rules:
