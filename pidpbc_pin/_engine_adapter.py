@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike
 from . import _kernels, law
 from ._diagnostics import SignalBatch, pidpbc_diagnostics
 from ._lazy import lazy_type
-from ._pidpbc_like import GainsLike, PidPbcLike
+from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError, GainError
 from .iosys import controller_iosystem
 from .protocols import FloatArray
@@ -61,6 +61,9 @@ Tick: TypeAlias = Callable[
     tuple[FloatArray, FloatArray, FloatArray],
 ]
 
+#: ``(M upper triangle, C, gravity, spring force)``: the dynamics terms the compiled law takes
+_Terms: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
 #: the simulation caches on an instance, bound to its form and rebuilt after unpickling
 _CACHES = ("_law", "_last_det", "control_unchecked", "_sampled_fast", "_field")
 
@@ -70,34 +73,22 @@ _A = TypeVar("_A", bound="EngineAdapter")
 if TYPE_CHECKING:
     from control import NonlinearIOSystem
 
-    class _Host(Protocol):
-        """What the mixin reads of the controller it is part of (:class:`~pidpbc_pin.PIDPBC`)."""
+    class _Host(PidPbcLike, Protocol):
+        """What the mixin reads of the controller it is part of (:class:`~pidpbc_pin.PIDPBC`):
+        a :class:`PidPbcLike` and the private members below."""
 
-        robot: Robot
-        gains: GainsLike
-        KP: FloatArray
-        q_star: FloatArray
-        derivative: str
-        filter_b: float
         _m: int
         _s: int
         _n: int
         _P: FloatArray
         _det_floor: float
-        _zero_n: FloatArray
 
         def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray: ...
-        def det_gain(self, q: ArrayLike) -> float: ...
-        def initial_integrator(self, q: ArrayLike) -> FloatArray: ...
-        def check_det(self, q: np.ndarray, detK: float) -> None: ...
         def _raise_singular(self, q: np.ndarray, detK: float) -> None: ...
         def _z1_shift(self, new: PidPbcLike) -> FloatArray: ...
         def _torque_exact(
             self, q: np.ndarray, v: np.ndarray, z1: np.ndarray
         ) -> tuple[np.ndarray, float, np.ndarray]: ...
-        def _torque_filtered(
-            self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None
-        ) -> np.ndarray: ...
 
 else:
     _Host = object
@@ -119,38 +110,51 @@ class SampledTick(_Host):
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """(tau, y_d, det K) in one pass over the dynamics: what a simulator needs each step.
 
-        det K is ``nan`` for the filtered derivative (no K to invert).
+        The exact derivative (eq. (14) [bark]) raises :class:`~pidpbc_pin.GainError` where
+        K(q_u) is singular (:meth:`check_det`); det K is ``nan`` for the filtered derivative
+        (eq. (17) [appdif], :func:`pidpbc_pin.law.filtered`; no K to invert), which needs z2.
         """
-        robot = self.robot
+        robot, m = self.robot, self._m
         q = robot.check_vector(q)
         v = robot.check_vector(v, "v")
-        z1 = robot.check_vector(np.atleast_1d(z1), "z1", self._m)
-        if self.derivative == "filtered":
-            z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
-            tau = self._torque_filtered(q, v, z1, z2)
-            return tau, self.y_d(q, v), float("nan")
-        tau, detK, yd = self._torque_exact(q, v, z1)
-        self.check_det(q, detK)
-        return tau, yd, float(detK)
+        z1 = robot.check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", m)
+        if self.derivative == "exact":
+            tau, detK, yd = self._torque_exact(q, v, z1)
+            self.check_det(q, detK)
+            return tau, yd, float(detK)
+        if z2 is None:
+            raise ConfigurationError("derivative='filtered' needs the filter state z2")
+        z2 = robot.check_vector(np.atleast_1d(z2), "z2", m)
+        Mu, _, gp, spring = robot.pinocchio_terms(q, v)
+        law.load()
+        tau, yd = law.filtered(Mu, gp, spring, v, z1, z2, self._P)
+        return tau, yd, float("nan")
 
     @property
-    def _plain_evaluate(self) -> bool:
-        # a subclass that overrides evaluate() is reached through it
-        plain = self.__dict__.get("_plain")
-        if plain is None:
-            plain = self.__dict__["_plain"] = type(self).evaluate is SampledTick.evaluate
-        return plain
+    def plain_evaluate(self) -> bool:
+        """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
+        :mod:`pidpbc_pin.law`), False for a subclass that overrides it: the compiled paths
+        then step aside, and the diagnostics evaluate the law sample by sample through
+        :meth:`control`."""
+        return type(self).evaluate is SampledTick.evaluate
 
     @property
     def _compiled(self) -> bool:
         """The compiled law of :mod:`pidpbc_pin.law` serves the engine: the integrator form
         of the exact derivative, with PIDPBC's own :meth:`evaluate`."""
-        return self.form == "integrator" and self.derivative == "exact" and self._plain_evaluate
+        return self.form == "integrator" and self.derivative == "exact" and self.plain_evaluate
 
     @property
     def _pinocchio_only(self) -> bool:
         """The compiled law takes Pinocchio's terms as they are: no springs, nq = nv."""
         return not (self.robot.has_continuous_joints or self.robot.has_springs)
+
+    def _terms(self) -> Callable[[np.ndarray, np.ndarray], _Terms]:
+        """(q, v) -> (M upper triangle, C, gravity, spring force) for the compiled law:
+        :func:`_pinocchio_calls` where Pinocchio's terms serve as they are, else
+        :meth:`Robot.pinocchio_terms`."""
+        robot = self.robot
+        return _pinocchio_calls(robot) if self._pinocchio_only else robot.pinocchio_terms
 
     def _parts(self, q: ArrayLike, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         """(z1, z2) of xi: z1 integrated or eq. (24) [z11] at q; z2 of the filtered derivative."""
@@ -245,17 +249,16 @@ class SampledTick(_Host):
         if not (self._compiled and self._pinocchio_only):
             return None
         law.load()
-        kernel, tick, terms = law.torque, law.tick, _pinocchio_calls(self.robot)
-        zero, P, floor = self._zero_n, self._P, self._det_floor
+        kernel, tick, terms = law.torque, law.tick, self._terms()
+        P, floor = self._P, self._det_floor
 
         def fast_tick(
             q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-            Mu, C, g = terms(q, v)
             if memory is None:  # the first tick: no update
-                tau, detK, y_k = kernel(Mu, C, g, zero, v, z, P)
+                tau, detK, y_k = kernel(*terms(q, v), v, z, P)
             else:
-                tau, detK, z, y_k = tick(Mu, C, g, zero, v, z, memory, 0.5 * T, P)
+                tau, detK, z, y_k = tick(*terms(q, v), v, z, memory, 0.5 * T, P)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), float(detK))  # for stop_margin
@@ -412,23 +415,10 @@ class EngineAdapter(SampledTick):
         if not self._compiled:
             return self.control
         law.load()
-        if not self._pinocchio_only:
-
-            def checked_law(
-                q: np.ndarray, v: np.ndarray, xi: np.ndarray
-            ) -> tuple[FloatArray, FloatArray]:
-                tau, detK, yd = self._torque_exact(q, v, xi)
-                self.check_det(q, detK)
-                self._last_det = (q.copy(), detK)
-                return tau, yd
-
-            return checked_law
-        kernel, terms = law.torque, _pinocchio_calls(self.robot)
-        zero, P, floor = self._zero_n, self._P, self._det_floor
+        kernel, terms, P, floor = law.torque, self._terms(), self._P, self._det_floor
 
         def fast_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
-            Mu, C, g = terms(q, v)
-            tau, detK, yd = kernel(Mu, C, g, zero, v, xi, P)
+            tau, detK, yd = kernel(*terms(q, v), v, xi, P)
             if not (abs(detK) > floor):  # also catches NaN
                 self._raise_singular(q, detK)
             self._last_det = (q.copy(), detK)
@@ -448,13 +438,6 @@ class EngineAdapter(SampledTick):
         note = (self.__dict__, "_last_det", last)
         law.load()
         return _kernels.pinocchio_field(self.robot, law.field, pack, note, law.field_many)
-
-    @property
-    def plain_evaluate(self) -> bool:
-        """True where :meth:`evaluate` is PIDPBC's own (the compiled law of
-        :mod:`pidpbc_pin.law`), False for a subclass that overrides it: the diagnostics then
-        evaluate the law sample by sample through :meth:`control`."""
-        return self._plain_evaluate
 
     @property
     def plain_sampled_update(self) -> bool:
@@ -510,7 +493,7 @@ class EngineAdapter(SampledTick):
         form do not jump."""
         out: FloatArray = np.array(xi, dtype=float)
         if self.form == "integrator":
-            out[: self._m] += self._z1_shift(cast("PidPbcLike", new))
+            out[: self._m] += self._z1_shift(new)
         return out
 
     def dissipation_rate(
@@ -568,7 +551,7 @@ class EngineAdapter(SampledTick):
         (33) [tilhd] with eq. (34) [vdph], U eq. (28) [u]
         (the same formulas as :meth:`lyapunov` and :meth:`storage`, which the tests compare).
         """
-        return pidpbc_diagnostics(cast("PidPbcLike", self), q, v, xi, tau, aux, period)
+        return pidpbc_diagnostics(self, q, v, xi, tau, aux, period)
 
     def signal_batch(
         self,
@@ -583,7 +566,7 @@ class EngineAdapter(SampledTick):
         of :meth:`control`), ``acceleration(force)`` of the model and ``values(names, tau)``
         (the fields of :meth:`diagnostics`); see :class:`pidpbc_pin._diagnostics.SignalBatch`.
         """
-        return SignalBatch(cast("PidPbcLike", self), q, v, xi, aux, period)
+        return SignalBatch(self, q, v, xi, aux, period)
 
     def controller_rates(
         self, q: ArrayLike, v: ArrayLike, z1: ArrayLike, z2: ArrayLike | None = None
@@ -607,17 +590,17 @@ class EngineAdapter(SampledTick):
 
 
 # ---------------------------------------------------------------------------- the closures
-def _pinocchio_calls(
-    robot: Robot,
-) -> Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(q, v) -> (M upper triangle, C, gravity) from one call each of ``pin.crba``,
-    ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity`` on the robot's data,
-    every lookup done once (q, v in the paper's order, mapped to Pinocchio's)."""
+def _pinocchio_calls(robot: Robot) -> Callable[[np.ndarray, np.ndarray], _Terms]:
+    """(q, v) -> (M upper triangle, C, gravity, zero spring force) from one call each of
+    ``pin.crba``, ``pin.computeCoriolisMatrix`` and ``pin.computeGeneralizedGravity`` on the
+    robot's data, every lookup done once (q, v in the paper's order, mapped to Pinocchio's;
+    no springs, nq = nv)."""
     model, data, inv = robot.model, robot.data, robot.tangent_index
     crba, coriolis, gravity = pin.crba, pin.computeCoriolisMatrix, pin.computeGeneralizedGravity
+    zero = np.zeros(robot.n)
 
-    def terms(q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def terms(q: np.ndarray, v: np.ndarray) -> _Terms:
         qp, vp = (q, v) if inv is None else (q[inv], v[inv])
-        return crba(model, data, qp), coriolis(model, data, qp, vp), gravity(model, data, qp)
+        return crba(model, data, qp), coriolis(model, data, qp, vp), gravity(model, data, qp), zero
 
     return terms

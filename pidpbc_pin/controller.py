@@ -113,17 +113,13 @@ ROOT_XTOL = 1e-15
 
 def _gain_array(name: str, value: object) -> FloatArray:
     """A gain as a float64 array (0-d or 2-d), refusing bools, text and non-numbers."""
+    what = f"gain {name} must be a real number or a square matrix of real numbers, got"
     if isinstance(value, (bool, np.bool_, str, bytes)) or value is None:
-        raise GainError(
-            f"gain {name} must be a real number or a square matrix of real numbers, got "
-            f"{type(value).__name__} {value!r}"
-        )
+        raise GainError(f"{what} {type(value).__name__} {value!r}")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise GainError(
-            f"gain {name} must be a real number or a square matrix of real numbers, got {value!r}"
-        ) from exc
+        raise GainError(f"{what} {value!r}") from exc
     if np.asarray(value).dtype.kind == "b":
         raise GainError(f"gain {name} must hold real numbers, not bools, got {value!r}")
     if arr.ndim not in (0, 2) or (arr.ndim == 2 and arr.shape[0] != arr.shape[1]):
@@ -141,7 +137,9 @@ def _gain_array(name: str, value: object) -> FloatArray:
     return arr
 
 
-def _as_matrix(name: str, value: object, m: int) -> FloatArray:
+def _as_matrix(name: str, value: object, m: int, definite: bool) -> FloatArray:
+    """A gain matrix (m, m) (a scalar: that multiple of I), symmetric and positive definite
+    (``definite``: K_P, K_I) or semi-definite (K_D)."""
     arr = _gain_array(name, value)
     if arr.ndim == 0:
         arr = float(arr) * np.eye(m)
@@ -150,6 +148,18 @@ def _as_matrix(name: str, value: object, m: int) -> FloatArray:
     atol = GAIN_SYMMETRY_RTOL * max(1.0, float(np.abs(arr).max()))
     if not np.allclose(arr, arr.T, rtol=0, atol=atol):
         raise GainError(f"gain {name} must be symmetric")
+    w = np.linalg.eigvalsh(arr)
+    if definite and w[0] <= 0.0:
+        raise GainError(f"gain {name} must be positive definite (smallest eigenvalue {w[0]:.3g})")
+    if definite and w[0] < 1.0 / GAIN_BOUND:
+        raise GainError(
+            f"gain {name} has smallest eigenvalue {w[0]:.3g}, below "
+            f"{1.0 / GAIN_BOUND:g} (1 / GAIN_BOUND): its inverse would overflow float64"
+        )
+    if not definite and w[0] < -GAIN_SYMMETRY_RTOL * max(1.0, float(np.abs(w).max())):
+        raise GainError(
+            f"gain {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
+        )
     return arr
 
 
@@ -297,25 +307,7 @@ class Gains:
 
     def matrices(self, m: int) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(KP, KI, KD) as (m, m) arrays, validated (KP, KI > 0, KD >= 0)."""
-        KP = _as_matrix("KP", self.KP, m)
-        KI = _as_matrix("KI", self.KI, m)
-        KD = _as_matrix("KD", self.KD, m)
-        for name, mat, strict in (("KP", KP, True), ("KI", KI, True), ("KD", KD, False)):
-            w = np.linalg.eigvalsh(mat)
-            scale = max(1.0, float(np.abs(w).max()))
-            if strict and w[0] <= 0.0:
-                raise GainError(
-                    f"gain {name} must be positive definite (smallest eigenvalue {w[0]:.3g})"
-                )
-            if strict and w[0] < 1.0 / GAIN_BOUND:
-                raise GainError(
-                    f"gain {name} has smallest eigenvalue {w[0]:.3g}, below "
-                    f"{1.0 / GAIN_BOUND:g} (1 / GAIN_BOUND): its inverse would overflow float64"
-                )
-            if not strict and w[0] < -GAIN_SYMMETRY_RTOL * scale:
-                raise GainError(
-                    f"gain {name} must be positive semi-definite (smallest eigenvalue {w[0]:.3g})"
-                )
+        KP, KI, KD = (_as_matrix(k, getattr(self, k), m, k != "KD") for k in ("KP", "KI", "KD"))
         return KP, KI, KD
 
     def replace(self, **changes: ArrayLike) -> Gains:
@@ -402,7 +394,6 @@ class PIDPBC(EngineAdapter):
         assumption_tol: float | None = None,
         q_star_guess: ArrayLike | None = None,
         _report: AssumptionReport | None = None,
-        _gain_warning: bool = True,
     ) -> None:
         self._set_arguments(robot, gains, cancel_potential, derivative, derivative_filter)
         check_class = validation.flag("check_class", check_class)
@@ -419,7 +410,7 @@ class PIDPBC(EngineAdapter):
         )
         self._assign_equilibrium(q)
         gain_checks.require_well_posed(self)
-        if _gain_warning and _report is None:
+        if _report is None:
             gain_checks.warn_if_not_stabilising(self)
 
     def _set_arguments(
@@ -466,17 +457,15 @@ class PIDPBC(EngineAdapter):
         s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
         s, m = self._s, self._m
         self.q_star = q_star.copy()
-        self.q_star.setflags(write=False)
         self._VN_star = self.robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
-        self._VN_star.setflags(write=False)
         # grad V_a at the equilibrium: s_a under A8 (constant).
         self._s_a = self.robot.potential_gradient(q_star)[s:].copy()
-        self._s_a.setflags(write=False)
         if self.cancel_potential:
             self._z1_eq = np.zeros(m)
         else:
             self._z1_eq = -self.gains.ke * np.linalg.solve(self.KI, self._s_a)
-        self._z1_eq.setflags(write=False)
+        for arr in (self.q_star, self._VN_star, self._s_a, self._z1_eq):
+            arr.setflags(write=False)
 
     @property
     def coupling_potential_star(self) -> FloatArray:
@@ -566,25 +555,19 @@ class PIDPBC(EngineAdapter):
         (:func:`pidpbc_pin.law.drift_and_gain`)."""
         return self._law_terms(q, v)[8][0]
 
-    def _law_terms(
-        self, q: ArrayLike, v: ArrayLike, z1: ArrayLike | None = None, with_c: bool = True
-    ) -> tuple[FloatArray, ...]:
-        """Every term of the law at one state, as stacks of one row:
+    def _law_terms(self, q: ArrayLike, v: ArrayLike, with_c: bool = True) -> tuple[FloatArray, ...]:
+        """Every term of the law at one state and z1 = 0, as stacks of one row:
         :func:`pidpbc_pin.law.evaluate_many`'s (tau, det K, y_d, K, M^-1 G, a, grad V, quad,
-        S). z1 defaults to 0; without C (``with_c`` false) tau, a and S are NaN."""
+        S); without C (``with_c`` false) tau, a and S are NaN."""
         robot = self.robot
         q = robot.check_vector(q)
         v = robot.check_vector(v, "v")
-        z = (
-            np.zeros(self._m)
-            if z1 is None
-            else robot.check_vector(np.atleast_1d(z1), "z1", self._m)
-        )
         Mu, C, gp, spring = robot.pinocchio_terms(q, v)
         out = law.evaluate_outputs(1, self._n, self._m)
+        z1 = np.zeros((1, self._m))
         law.load()
         law.evaluate_many(
-            Mu[None], C[None], gp[None], spring[None], v[None], z[None], self._P, with_c, out
+            Mu[None], C[None], gp[None], spring[None], v[None], z1, self._P, with_c, out
         )
         return out
 
@@ -609,26 +592,7 @@ class PIDPBC(EngineAdapter):
         Raises:
             GainError: K(q_u) singular at this state (A5 violated), naming q and det K.
         """
-        robot = self.robot
-        q = robot.check_vector(q)
-        v = robot.check_vector(v, "v")
-        z1 = robot.check_vector(z1 if type(z1) is np.ndarray else np.atleast_1d(z1), "z1", self._m)
-        if self.derivative == "exact":
-            tau, detK, _ = self._torque_exact(q, v, z1)
-            self.check_det(q, detK)
-            return tau
-        z2 = None if z2 is None else robot.check_vector(np.atleast_1d(z2), "z2", self._m)
-        return self._torque_filtered(q, v, z1, z2)
-
-    def _torque_filtered(
-        self, q: np.ndarray, v: np.ndarray, z1: np.ndarray, z2: np.ndarray | None
-    ) -> np.ndarray:
-        """Eq. appdif: k_e u = -K_P y_d - K_I z1 - K_D a (y_d - z2)."""
-        if z2 is None:
-            raise ConfigurationError("derivative='filtered' needs the filter state z2")
-        Mu, _, gp, spring = self.robot.pinocchio_terms(q, v)
-        law.load()
-        return law.filtered(Mu, gp, spring, v, z1, z2, self._P)[0]
+        return EngineAdapter.evaluate(self, q, v, z1, z2)[0]  # PIDPBC's own law
 
     def check_det(self, q: np.ndarray, detK: float) -> None:
         """Raise :class:`~pidpbc_pin.GainError` naming q when det K(q_u) = ``detK`` is below
@@ -679,21 +643,12 @@ class PIDPBC(EngineAdapter):
     ) -> PIDPBC:
         """The same controller for another equilibrium (validated; gains unchanged);
         ``"nearest"`` with ``q_star_guess`` as in :class:`PIDPBC`."""
-        new = type(self)(
-            self.robot,
-            self.gains,
-            q_star,
-            self.cancel_potential,
-            self.derivative,
-            derivative_filter=(self.filter_a, self.filter_b),
-            check_class=self.report is not None,
-            equilibrium_tol=self.equilibrium_tol,
-            assumption_tol=self.assumption_tol,
-            q_star_guess=q_star_guess,
-            _report=self.report,
-            _gain_warning=False,
+        new: PIDPBC = self.with_form(self.form)  # a copy without the caches bound to q*
+        q, new.equilibrium_note = _resolve_q_star(
+            self.robot, q_star, q_star_guess, self.equilibrium_tol
         )
-        new.form = self.form
+        new._assign_equilibrium(q)
+        gain_checks.require_well_posed(new)
         return new
 
     def integrator_jump(self, q_star_new: ArrayLike) -> FloatArray:
