@@ -52,7 +52,7 @@ def _engine_field(ctrl: pp.PIDPBC, fused: bool) -> Callable[[float, np.ndarray],
     kw = {
         k: p.default
         for k, p in inspect.signature(simulate).parameters.items()
-        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints")
+        if k not in ("ctrl", "q0", "v0", "t_final", "setpoints") and p.kind is not p.VAR_KEYWORD
     }
     if not fused:
         ctrl = ctrl.with_form("integrator")  # a copy whose fused field is switched off
