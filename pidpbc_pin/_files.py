@@ -44,7 +44,7 @@ import time
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator
-from typing import IO, TYPE_CHECKING, Literal, TypeAlias, overload
+from typing import IO, TYPE_CHECKING, Any, Literal, TypeAlias, overload
 
 import numpy as np
 from numpy.lib import format as npy_format
@@ -196,6 +196,19 @@ def _permissions(target: str) -> int:
         return 0o666 & ~_umask()
 
 
+def _path_text(path: object, argument: str) -> str:
+    """``path`` as text, or a ConfigurationError unless a ``str`` or ``os.PathLike``."""
+    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
+        raise ConfigurationError(
+            f"{argument} must be a file path (str or os.PathLike), got {type(path).__name__} "
+            f"{path!r}"
+        )
+    text = os.fspath(path)
+    if not isinstance(text, str):
+        raise ConfigurationError(f"{argument} must be a text path, got bytes {text!r}")
+    return text
+
+
 def check_output_path(path: object, argument: str = "path", *, create_parents: bool = False) -> str:
     """Validate a file path to be written; returns it as a string.
 
@@ -211,14 +224,7 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
     A symlink is judged by the file it points to (its folder must be writable); an existing
     device or FIFO only needs to be writable itself.
     """
-    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
-        raise ConfigurationError(
-            f"{argument} must be a file path (str or os.PathLike), got {type(path).__name__} "
-            f"{path!r}"
-        )
-    text = os.fspath(path)
-    if not isinstance(text, str):
-        raise ConfigurationError(f"{argument} must be a text path, got bytes {text!r}")
+    text = _path_text(path, argument)
     if not text.strip():
         raise ConfigurationError(f"{argument} is empty ({text!r}); give a file path")
     if "\0" in text:
@@ -256,6 +262,40 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
     return text
 
 
+@contextlib.contextmanager
+def _replacing(
+    path: StrPath, argument: str, create_parents: bool, keep_suffix: bool
+) -> Iterator[tuple[int | None, str]]:
+    """``(descriptor, name)`` of a locked temporary beside ``path`` (its name ending in
+    ``.tmp``, then the target's suffix if ``keep_suffix``), renamed onto ``path`` when the
+    block succeeds and removed when it fails; ``(None, path)`` for a device or FIFO, written
+    in place. A symlink is resolved first."""
+    target = check_output_path(path, argument, create_parents=create_parents)
+    real, direct = _resolved(target)
+    if direct:
+        yield None, real
+        return
+    folder, base = os.path.split(real)
+    clean_stale_temporaries(real)
+    try:
+        suffix = os.path.splitext(base)[1] if keep_suffix else ""
+        fd, tmp = _locked_temporary(folder, f".{base}.", ".tmp" + suffix)
+    except OSError as exc:
+        raise ConfigurationError(
+            f"{argument} = {target!r}: cannot create a file in {folder!r} ({exc.strerror or exc})"
+        ) from exc
+    try:
+        os.chmod(tmp, _permissions(real))
+        yield fd, tmp
+        os.replace(tmp, real)  # still locked: no cleaner takes it meanwhile
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+    finally:
+        os.close(fd)  # the lock goes with it
+
+
 @overload
 def atomic_write(
     path: StrPath,
@@ -276,6 +316,7 @@ def atomic_write(
     encoding: str | None = "utf-8",
     newline: str | None = None,
 ) -> contextlib.AbstractContextManager[IO[bytes]]: ...
+@contextlib.contextmanager
 def atomic_write(
     path: StrPath,
     mode: str = "w",
@@ -284,7 +325,7 @@ def atomic_write(
     create_parents: bool = False,
     encoding: str | None = "utf-8",
     newline: str | None = None,
-) -> contextlib.AbstractContextManager[IO[str] | IO[bytes]]:
+) -> Iterator[IO[Any]]:
     """Open ``path`` for writing so that it is replaced atomically when the block succeeds.
 
     ::
@@ -308,71 +349,27 @@ def atomic_write(
         ConfigurationError: bad ``mode`` or a path that cannot be written (see
             :func:`check_output_path`); raised before anything is written.
     """
-    return _atomic_write(path, mode, argument, create_parents, encoding, newline)
-
-
-@contextlib.contextmanager
-def _atomic_write(
-    path: StrPath,
-    mode: str,
-    argument: str,
-    create_parents: bool,
-    encoding: str | None,
-    newline: str | None,
-) -> Iterator[IO[str] | IO[bytes]]:
     if mode not in _MODES:
         raise ConfigurationError(f"mode must be one of {_MODES}, got {mode!r}")
-    target = check_output_path(path, argument, create_parents=create_parents)
-    real, direct = _resolved(target)
-    if direct:
-        with _direct(real, mode, argument, encoding, newline) as g:
-            yield g
-        return
-    folder = os.path.dirname(real)
-    clean_stale_temporaries(real)
-    try:
-        fd, tmp = _locked_temporary(folder, f".{os.path.basename(real)}.", ".tmp")
-    except OSError as exc:
-        raise ConfigurationError(
-            f"{argument} = {target!r}: cannot create a file in {folder!r} ({exc.strerror or exc})"
-        ) from exc
-    f: IO[str] | IO[bytes] | None = None
-    try:
-        os.chmod(tmp, _permissions(real))
-        if mode == "wb":
-            f = os.fdopen(fd, "wb")
-        else:
-            f = os.fdopen(fd, "w", encoding=encoding, newline=newline)
+    binary = mode == "wb"
+    with _replacing(path, argument, create_parents, False) as (fd, name):
+        try:  # the temporary through its locked descriptor, a device or FIFO by name
+            f = open(  # noqa: SIM115 - closed below
+                name if fd is None else fd,
+                mode,
+                encoding=None if binary else encoding,
+                newline=None if binary else newline,
+                closefd=fd is None,
+            )
+        except OSError as exc:
+            raise ConfigurationError(
+                f"{argument} = {name!r}: cannot open it for writing ({exc.strerror or exc})"
+            ) from exc
         with f:
             yield f
-            f.flush()
-            os.fsync(f.fileno())
-            os.replace(tmp, real)  # still locked: no cleaner takes it meanwhile
-    except BaseException:
-        if f is None:  # the descriptor was never handed to a file object
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-
-
-@contextlib.contextmanager
-def _direct(
-    real: str, mode: str, argument: str, encoding: str | None, newline: str | None
-) -> Iterator[IO[str] | IO[bytes]]:
-    """Write straight into a device or FIFO (opened for writing, never replaced)."""
-    try:
-        if mode == "wb":
-            g: IO[str] | IO[bytes] = open(real, "wb")  # noqa: SIM115 - closed below
-        else:
-            g = open(real, "w", encoding=encoding, newline=newline)  # noqa: SIM115
-    except OSError as exc:
-        raise ConfigurationError(
-            f"{argument} = {real!r}: cannot open it for writing ({exc.strerror or exc})"
-        ) from exc
-    with g:
-        yield g
+            if fd is not None:
+                f.flush()
+                os.fsync(fd)
 
 
 @contextlib.contextmanager
@@ -388,31 +385,8 @@ def atomic_path(
         with atomic_path("out/fig.png") as tmp:
             some_library.write(tmp)
     """
-    target = check_output_path(path, argument, create_parents=create_parents)
-    real, direct = _resolved(target)
-    if direct:  # a device or a FIFO: the writer opens it by name itself
-        yield real
-        return
-    folder = os.path.dirname(real)
-    base = os.path.basename(real)
-    suffix = os.path.splitext(base)[1]
-    clean_stale_temporaries(real)
-    try:
-        fd, tmp = _locked_temporary(folder, f".{base}.", f".tmp{suffix}")
-    except OSError as exc:
-        raise ConfigurationError(
-            f"{argument} = {target!r}: cannot create a file in {folder!r} ({exc.strerror or exc})"
-        ) from exc
-    try:
-        os.chmod(tmp, _permissions(real))
-        yield tmp
-        os.replace(tmp, real)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    finally:
-        os.close(fd)  # the lock goes with it
+    with _replacing(path, argument, create_parents, True) as (_, name):
+        yield name
 
 
 def check_npz_sizes(path: str, max_bytes: int, fail: Callable[[str], TrajectoryFileError]) -> int:
@@ -471,17 +445,21 @@ def check_npz_sizes(path: str, max_bytes: int, fail: Callable[[str], TrajectoryF
     return total
 
 
+#: The ``.npy`` header readers of the format versions read (3.0 only adds UTF-8 field names).
+_NPY_HEADERS = {
+    (1, 0): npy_format.read_array_header_1_0,
+    (2, 0): npy_format.read_array_header_2_0,
+}
+
+
 def _check_npy_header(
     member: IO[bytes], info: zipfile.ZipInfo, fail: Callable[[str], TrajectoryFileError]
 ) -> None:
     name = info.filename
     version = npy_format.read_magic(member)
-    if version == (1, 0):
-        shape, _, dtype = npy_format.read_array_header_1_0(member)
-    elif version == (2, 0):
-        shape, _, dtype = npy_format.read_array_header_2_0(member)
-    else:
+    if version not in _NPY_HEADERS:
         raise fail(f"member {name!r}: .npy format version {version} is not read")
+    shape, _, dtype = _NPY_HEADERS[version](member)
     if dtype.hasobject:
         raise fail(f"it holds pickled Python objects, which are not loaded (member {name!r})")
     declared = math.prod(shape) * dtype.itemsize
@@ -510,19 +488,14 @@ def read_npz(
     ``EOFError``, ``KeyError``, ``MemoryError``...). The sizes it declares are checked
     first (:func:`check_npz_sizes`, at most ``max_bytes``, default :data:`MAX_NPZ_BYTES`).
     """
-    if isinstance(path, bool) or not isinstance(path, (str, os.PathLike)):
-        raise ConfigurationError(
-            f"{argument} must be a file path (str or os.PathLike), got {type(path).__name__} "
-            f"{path!r}"
-        )
+    text = _path_text(path, argument)
     if max_bytes is None:
         max_bytes = MAX_NPZ_BYTES
     elif isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
         raise ConfigurationError(f"max_bytes must be a positive int, got {max_bytes!r}")
-    text = os.fspath(path)
 
     def fail(reason: str) -> TrajectoryFileError:
-        return TrajectoryFileError(str(text), reason)
+        return TrajectoryFileError(text, reason)
 
     broken = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
     if not os.path.isfile(text):
@@ -535,9 +508,7 @@ def read_npz(
         archive = np.load(text, allow_pickle=False)
     except broken as exc:
         raise fail(f"not an .npz archive ({exc})") from exc
-    if not isinstance(archive, np.lib.npyio.NpzFile):
-        raise fail("a single .npy array, not an .npz archive")
-    with archive:
+    with archive:  # a zip archive (checked above): an NpzFile
         missing = [k for k in required if k not in archive.files]
         if missing:
             raise fail(
