@@ -44,10 +44,11 @@ import warnings
 import weakref
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import _urdf
-from .errors import MeshRefusedWarning
+from .errors import MeshNotFoundWarning, MeshRefusedWarning
 
 if TYPE_CHECKING:
     import pinocchio as pin
@@ -124,17 +125,12 @@ class MeshSandbox:
         as written (every reading another loader might make)."""
         out: list[str] = []
         for variant in dict.fromkeys((name, name.strip())):
-            for cand in self._readings(variant, base):
-                if cand not in out:
-                    out.append(cand)
-        return out
-
-    def _readings(self, name: str, base: str | None) -> list[str]:
-        if name.startswith("file://"):
-            raw = name[len("file://") :]
-            decoded = urllib.parse.unquote(urllib.parse.urlsplit(name).path)
-            return [c for path in dict.fromkeys((decoded, raw)) for c in self._plain(path, base)]
-        return self._plain(name, base)
+            paths = [variant]
+            if variant.startswith("file://"):
+                decoded = urllib.parse.unquote(urllib.parse.urlsplit(variant).path)
+                paths = list(dict.fromkeys((decoded, variant[len("file://") :])))
+            out += [cand for path in paths for cand in self._plain(path, base)]
+        return list(dict.fromkeys(out))
 
     def _plain(self, name: str, base: str | None) -> list[str]:
         if name.startswith("package://"):
@@ -242,8 +238,7 @@ class MeshSandbox:
         elif suffix == ".obj":
             data = self._obj(data, os.path.dirname(real), where, owner)
         copy = os.path.join(where, "mesh" + suffix)
-        with open(copy, "wb") as f:
-            f.write(data)
+        Path(copy).write_bytes(data)
         self._copies[real] = copy
         return copy
 
@@ -251,10 +246,7 @@ class MeshSandbox:
         """The file name (in ``where``) of the copy of the image ``name``, or ``None``
         (refused, with a warning). ``base`` None: a reference of the URDF itself."""
         try:
-            real = self.resolve(name, base)
-            if real is None:
-                raise _Refused("no such file")
-            data = self._read(real)
+            real, data = self._fetch(name, base)
             suffix = next((s for m, s in IMAGE_MAGIC.items() if data.startswith(m)), None)
             if suffix is None:
                 raise _Refused(f"{real!r} is not a PNG, JPEG, GIF or BMP image")
@@ -262,9 +254,15 @@ class MeshSandbox:
             self.warn("texture", name, owner, str(exc), "left out")
             return None
         copy = f"texture{len(os.listdir(where)):03d}{suffix}"
-        with open(os.path.join(where, copy), "wb") as f:
-            f.write(data)
+        Path(where, copy).write_bytes(data)
         return copy
+
+    def _fetch(self, name: str, base: str | None) -> tuple[str, bytes]:
+        """(real path, bytes) of the allowed file ``name`` refers to (else ``_Refused``)."""
+        real = self.resolve(name, base)
+        if real is None:
+            raise _Refused("no such file")
+        return real, self._read(real)
 
     def _collada(self, data: bytes, base: str, where: str, owner: str) -> bytes:
         """The COLLADA text with each image file copied or its reference removed.
@@ -278,18 +276,10 @@ class MeshSandbox:
             root = ET.fromstring(data)
         except ET.ParseError as exc:
             raise _Refused(f"not a readable COLLADA document ({exc})") from exc
-        namespace = root.tag[1:].split("}")[0] if root.tag.startswith("{") else None
         parents = {child: parent for parent in root.iter() for child in parent}
-
-        def holds_images(e: ET.Element) -> bool:
-            node: ET.Element | None = parents.get(e)
-            while node is not None:
-                if _local(node.tag) in ("image", "library_images"):
-                    return True
-                node = parents.get(node)
-            return False
-
-        refs = [e for e in root.iter() if "init_from" in _local(e.tag) and holds_images(e)]
+        holders = [e for e in root.iter() if _local(e.tag) in ("image", "library_images")]
+        inside = {e for h in holders for e in h.iter() if e is not h}
+        refs = [e for e in root.iter() if e in inside and "init_from" in _local(e.tag)]
         for init in refs:
             ref = next((c for c in init if _local(c.tag) == "ref"), None)  # COLLADA 1.5
             holder = ref if ref is not None else init
@@ -306,43 +296,33 @@ class MeshSandbox:
                 for child in list(init):
                     init.remove(child)
                 init.text = copy
+        namespace = _urdf.strip_default_namespace(root)
         if namespace is not None:  # written as the default namespace, as it came
-            prefix = "{" + namespace + "}"
-            for e in root.iter():
-                if isinstance(e.tag, str) and e.tag.startswith(prefix):
-                    e.tag = e.tag[len(prefix) :]
             root.set("xmlns", namespace)
         return ET.tostring(root, encoding="utf-8")
 
     def _obj(self, data: bytes, base: str, where: str, owner: str) -> bytes:
         """The OBJ text with each ``mtllib`` copied (and sanitised) or its line removed."""
-        lines = data.decode("latin-1").splitlines(keepends=True)
         out: list[str] = []
-        for line in lines:
-            words = line.split(None, 1)
+        for line in data.decode("latin-1").splitlines(keepends=True):
+            words = line.split()
             if not words or words[0] != "mtllib":
                 out.append(line)
                 continue
-            names = []
-            for name in line.split()[1:]:
-                copy = self._material(name, base, where, owner)
-                if copy is not None:
-                    names.append(copy)
+            copies = [self._material(name, base, where, owner) for name in words[1:]]
+            names = [c for c in copies if c is not None]
             if names:
                 out.append("mtllib " + " ".join(names) + "\n")
         return "".join(out).encode("latin-1")
 
     def _material(self, name: str, base: str, where: str, owner: str) -> str | None:
         try:
-            real = self.resolve(name, base)
-            if real is None:
-                raise _Refused("no such file")
-            text = self._read(real).decode("latin-1")
+            real, data = self._fetch(name, base)
         except _Refused as exc:
             self.warn("material", name, owner, str(exc), "left out")
             return None
         out: list[str] = []
-        for line in text.splitlines(keepends=True):
+        for line in data.decode("latin-1").splitlines(keepends=True):
             if not _MTL_MAPS.match(line):
                 out.append(line)
                 continue
@@ -351,8 +331,7 @@ class MeshSandbox:
             if copy is not None:
                 out.append(f"{head} {copy}\n")
         copy = f"material{len(os.listdir(where)):03d}.mtl"
-        with open(os.path.join(where, copy), "w", encoding="latin-1") as f:
-            f.write("".join(out))
+        Path(where, copy).write_text("".join(out), encoding="latin-1")
         return copy
 
 
@@ -366,7 +345,7 @@ def sandbox_visuals(
     """The URDF text with every visual mesh that exists replaced by its sanitised copy in
     ``folder`` (an absolute path), or, when refused, by the primitive of its link's inertia,
     with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`. Meshes that exist nowhere are
-    left as they are (:func:`pidpbc_pin._urdf.visual_xml` draws and reports them)."""
+    left as they are (:func:`confine` draws and reports them)."""
     root = ET.fromstring(xml)
     box = MeshSandbox(roots, folder, max_bytes, source)
     changed = False
@@ -387,28 +366,36 @@ def sandbox_visuals(
     return ET.tostring(root, encoding="unicode") if changed else xml
 
 
-def confine(xml: str, folder: str, source: str) -> str:
-    """The URDF text with every visual mesh that does not name a copy in ``folder``
-    replaced by its link's primitive, with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`:
-    the last word before Pinocchio reads the text, whatever another resolver found."""
+def confine(
+    xml: str, folder: str, source: str, dirs: Sequence[str] = (), replace_all: bool = False
+) -> str:
+    """The URDF text with every visual mesh that is not a sanitised copy in ``folder``
+    (every mesh when ``replace_all``: Pinocchio could not load them) replaced by the
+    primitive of its link's inertia, with one :class:`~pidpbc_pin.errors.MeshNotFoundWarning`
+    naming the files: the last word before Pinocchio reads the text. After
+    :func:`sandbox_visuals` the meshes outside ``folder`` are those that exist nowhere
+    (``dirs``: the package directories searched, for the message)."""
     root = ET.fromstring(xml)
     inside = os.path.realpath(folder)
-    changed = False
+    replaced: list[str] = []
     for link, visual, geom, mesh in _urdf.visual_meshes(root):
         name = mesh.get("filename", "")
-        if os.path.isabs(name) and _inside(os.path.realpath(name), [inside]):
+        if not replace_all and os.path.isabs(name) and _inside(os.path.realpath(name), [inside]):
             continue
-        owner = f"link {link.get('name', '?')!r}"
-        warnings.warn(
-            MeshRefusedWarning(
-                "mesh", name, owner, "not a file the sandbox checked",
-                "drawn as a primitive", source,
-            ),
-            stacklevel=4,
-        )  # fmt: skip
         _urdf.to_primitive(link, visual, geom, source)
-        changed = True
-    return ET.tostring(root, encoding="unicode") if changed else xml
+        replaced.append(f"{name!r} (link {link.get('name', '?')!r})")
+    if not replaced:
+        return xml
+    what = "could not be loaded" if replace_all else "not found"
+    searched = ", ".join(dirs) if dirs else "no package directories"
+    warnings.warn(
+        f"{len(replaced)} visual mesh(es) {what}: {', '.join(replaced)}; searched {searched}; "
+        "drawn as boxes (or spheres) with the links' inertias instead. Pass "
+        f"package_dirs=[...] to Robot.from_urdf to find them ({source})",
+        MeshNotFoundWarning,
+        stacklevel=4,
+    )
+    return ET.tostring(root, encoding="unicode")
 
 
 def _urdf_textures(root: ET.Element, box: MeshSandbox) -> bool:
@@ -477,11 +464,6 @@ class MeshFolder:
     def cleanup(self) -> None:
         """Remove the folder now."""
         self._remove()
-
-
-def new_folder() -> MeshFolder:
-    """A private temporary folder for the copies (removed with the object)."""
-    return MeshFolder()
 
 
 def resolve_mesh(

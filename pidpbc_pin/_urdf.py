@@ -38,9 +38,10 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    (:func:`check_model_inertias`, :func:`check_model_joints`): an ``<inertial>`` or a joint
    it could not parse is an error, never a silent other robot.
 
-Visual geometry (:func:`visual_xml`): a mesh file that cannot be found is replaced by a box
-with the principal moments of the link's inertial (or a sphere for a point mass), with a
-warning naming the file, so that drawing a robot never fails after a simulation ran.
+Visual geometry (:func:`to_primitive`): a mesh file that cannot be found or is refused
+(:mod:`pidpbc_pin._meshes`) is replaced by a box with the principal moments of the link's
+inertial (or a sphere for a point mass), so that drawing a robot never fails after a
+simulation ran.
 """
 
 from __future__ import annotations
@@ -64,7 +65,6 @@ import numpy as np
 from .errors import (
     ConfigurationError,
     InertiaWarning,
-    MeshNotFoundWarning,
     URDFError,
     URDFFileNotFound,
 )
@@ -310,7 +310,9 @@ def parse_xml(text: str, source: str) -> ET.Element:
         raise URDFError(f"malformed XML: {exc}", source) from exc
 
 
-def _strip_default_namespace(root: ET.Element) -> str | None:
+def strip_default_namespace(root: ET.Element) -> str | None:
+    """Remove the root's default XML namespace from the names of the tree, in place;
+    returns it (``None`` when there is none)."""
     ns, name = _local(root.tag)
     if ns is None:
         return None
@@ -341,7 +343,7 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
             + " declared in the DOCTYPE: Pinocchio is given the expanded document, the one "
             "the checks read"
         )
-    ns = _strip_default_namespace(root)
+    ns = strip_default_namespace(root)
     if ns is not None:
         changed = True
         notes.append(f"removed the default XML namespace {ns!r} from the element names")
@@ -969,20 +971,6 @@ def primitive_shape(mass: float, inertia: FloatArray) -> tuple[str, FloatArray, 
     return "box", sides, R
 
 
-def _resolve_mesh(filename: str, dirs: Sequence[str]) -> str | None:
-    roots = list(dirs) + [p for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
-    if filename.startswith("package://"):
-        rel = filename[len("package://") :]
-        cands = [os.path.join(d, rel) for d in roots]
-    elif filename.startswith("file://"):
-        cands = [filename[len("file://") :]]
-    elif os.path.isabs(filename):
-        cands = [filename]
-    else:
-        cands = [os.path.join(d, filename) for d in roots]
-    return next((c for c in cands if os.path.isfile(c)), None)
-
-
 def _matrix_rpy(R: FloatArray) -> FloatArray:
     import pinocchio as pin
 
@@ -1033,33 +1021,6 @@ def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source:
         visual.remove(old)
     visual.insert(0, new_geom)
     visual.insert(0, origin)
-
-
-def visual_xml(xml: str, dirs: Sequence[str], source: str, replace_all: bool = False) -> str:
-    """The URDF text with every visual mesh that cannot be found (every mesh when
-    ``replace_all``) replaced by a primitive from the link's inertial, with a
-    :class:`MeshNotFoundWarning` naming the files."""
-    root = ET.fromstring(xml)
-    replaced: list[tuple[str, str]] = []
-    for link, visual, geom, mesh in visual_meshes(root):
-        filename = mesh.get("filename", "")
-        if not replace_all and _resolve_mesh(filename, dirs) is not None:
-            continue
-        to_primitive(link, visual, geom, source)
-        replaced.append((link.get("name", "?"), filename))
-    if not replaced:
-        return xml
-    what = "could not be loaded" if replace_all else "not found"
-    files = ", ".join(f"{f!r} (link {lk!r})" for lk, f in replaced)
-    searched = ", ".join(dirs) if dirs else "no package directories"
-    warnings.warn(
-        f"{len(replaced)} visual mesh(es) {what}: {files}; searched {searched}; drawn as "
-        "boxes (or spheres) with the links' inertias instead. Pass package_dirs=[...] to "
-        f"Robot.from_urdf to find them ({source})",
-        MeshNotFoundWarning,
-        stacklevel=4,
-    )
-    return ET.tostring(root, encoding="unicode")
 
 
 def primitive_geometry(model: pin.Model) -> pin.GeometryModel:

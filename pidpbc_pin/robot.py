@@ -1181,7 +1181,7 @@ class Robot:
             else:
                 self._visual_model = self._load_visuals()
         elif self._mesh_folder is None:  # given by the caller: the files it names are checked
-            self._mesh_folder = _meshes.new_folder()
+            self._mesh_folder = _meshes.MeshFolder()
             self._visual_model = _meshes.sandbox_geometry(
                 self._visual_model,
                 self._package_dirs,
@@ -1199,15 +1199,11 @@ class Robot:
             text = self.model_xml or ""  # the document the model was built from
         except URDFError as exc:  # pragma: no cover - the text loaded once already
             reason, text = str(exc), ""
+        folder = self._mesh_folder = _meshes.MeshFolder()
         if text:
-            self._mesh_folder = _meshes.new_folder()
-            text = _meshes.sandbox_visuals(
-                text, dirs, self._mesh_folder.name, self._max_mesh_bytes, source
-            )
+            text = _meshes.sandbox_visuals(text, dirs, folder.name, self._max_mesh_bytes, source)
         for replace_all in (False, True) if text else ():
-            xml = _urdf.visual_xml(text, dirs, source, replace_all=replace_all)
-            if self._mesh_folder is not None:
-                xml = _meshes.confine(xml, self._mesh_folder.name, source)
+            xml = _meshes.confine(text, folder.name, source, dirs, replace_all)
             try:
                 with _urdf.captured_stderr():
                     return pin.buildGeomFromUrdfString(

@@ -471,10 +471,14 @@ def test_confine_draws_any_mesh_not_copied_as_a_primitive(tmp_path):
     copies = tmp_path / "copies"
     (copies / "m").mkdir(parents=True)
     xml = urdf({"a": str(tmp_path / "elsewhere.stl"), "b": "copies/m/mesh.stl"})
-    with pytest.warns(MeshRefusedWarning, match="not a file the sandbox checked") as caught:
+    with pytest.warns(MeshNotFoundWarning, match=r"2 visual mesh\(es\) not found") as caught:
         out = _meshes.confine(xml, str(copies), "test")
-    assert len(caught) == 2 and "<mesh" not in out and out.count("<box") == 2
+    message = str(caught[0].message)
+    assert len(caught) == 1 and "<mesh" not in out and out.count("<box") == 2
+    assert "elsewhere.stl" in message and "copies/m/mesh.stl" in message
     inside = urdf({"a": str(copies / "m" / "mesh.stl")})
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert _meshes.confine(inside, str(copies), "test") == inside
+    with pytest.warns(MeshNotFoundWarning, match=r"1 visual mesh\(es\) could not be loaded"):
+        assert "<mesh" not in _meshes.confine(inside, str(copies), "test", replace_all=True)
