@@ -99,13 +99,6 @@ MAX_NPZ_BYTES = 2**30
 MAX_NPZ_MEMBERS = 256
 
 
-def _temporary_name(base: str) -> re.Pattern[str]:
-    suffix = os.path.splitext(base)[1]
-    return re.compile(
-        TEMPORARY_PATTERN.format(name=re.escape(base), suffix=re.escape(suffix) if suffix else "")
-    )
-
-
 def clean_stale_temporaries(target: str, *, now: float | None = None) -> list[str]:
     """Remove the temporaries a killed write to ``target`` left beside it.
 
@@ -121,7 +114,9 @@ def clean_stale_temporaries(target: str, *, now: float | None = None) -> list[st
     if fcntl is None:  # pragma: no cover - Windows
         return []
     folder = os.path.dirname(os.path.abspath(target))
-    pattern = _temporary_name(os.path.basename(target))
+    base = os.path.basename(target)
+    suffix = re.escape(os.path.splitext(base)[1])
+    pattern = re.compile(TEMPORARY_PATTERN.format(name=re.escape(base), suffix=suffix))
     now = time.time() if now is None else now
     removed: list[str] = []
     try:

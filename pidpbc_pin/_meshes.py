@@ -171,7 +171,9 @@ class MeshSandbox:
     def check_file(self, real: str) -> os.stat_result:
         """``stat`` of ``real``, refused unless a regular file of at most ``max_bytes``
         (nothing is opened: a huge sparse file costs one system call)."""
-        st = os.stat(real)
+        return self._check_stat(real, os.stat(real))
+
+    def _check_stat(self, real: str, st: os.stat_result) -> os.stat_result:
         if not stat.S_ISREG(st.st_mode):
             raise _Refused(f"{real!r} is not a regular file")
         if st.st_size > self.max_bytes:
@@ -187,9 +189,7 @@ class MeshSandbox:
         except OSError as exc:
             raise _Refused(f"{real!r} cannot be read ({exc.strerror or exc})") from exc
         with os.fdopen(fd, "rb") as f:
-            st = os.fstat(f.fileno())
-            if not stat.S_ISREG(st.st_mode):
-                raise _Refused(f"{real!r} is not a regular file")
+            self._check_stat(real, os.fstat(f.fileno()))  # what was opened, not the name
             data = f.read(self.max_bytes + 1)
         if len(data) > self.max_bytes:
             raise _Refused(f"{real!r} has more than max_mesh_bytes = {self.max_bytes} bytes")
@@ -348,7 +348,6 @@ def sandbox_visuals(
     left as they are (:func:`confine` draws and reports them)."""
     root = ET.fromstring(xml)
     box = MeshSandbox(roots, folder, max_bytes, source)
-    changed = False
     for link, visual, geom, mesh in _urdf.visual_meshes(root):
         lname = link.get("name", "?")
         name = mesh.get("filename", "")
@@ -357,13 +356,11 @@ def sandbox_visuals(
         except (_Refused, OSError) as exc:
             box.warn("mesh", name, f"link {lname!r}", str(exc), "drawn as a primitive")
             _urdf.to_primitive(link, visual, geom, source)
-            changed = True
             continue
         if copy is not None:
             mesh.set("filename", copy)
-            changed = True
-    changed = _urdf_textures(root, box) or changed
-    return ET.tostring(root, encoding="unicode") if changed else xml
+    _urdf_textures(root, box)
+    return ET.tostring(root, encoding="unicode")
 
 
 def confine(
@@ -398,12 +395,10 @@ def confine(
     return ET.tostring(root, encoding="unicode")
 
 
-def _urdf_textures(root: ET.Element, box: MeshSandbox) -> bool:
+def _urdf_textures(root: ET.Element, box: MeshSandbox) -> None:
     """Copy (or remove, with a warning) each ``<material><texture filename>`` of the URDF,
-    at the top level and in the visuals; whether anything changed."""
-    materials = root.findall("material") + root.findall("link/visual/material")
-    changed = False
-    for material in materials:
+    at the top level and in the visuals."""
+    for material in root.findall("material") + root.findall("link/visual/material"):
         for texture in material.findall("texture"):
             name = texture.get("filename", "")
             owner = f"material {material.get('name', '?')!r}"
@@ -413,8 +408,6 @@ def _urdf_textures(root: ET.Element, box: MeshSandbox) -> bool:
                 material.remove(texture)
             else:
                 texture.set("filename", os.path.join(where, copy))
-            changed = True
-    return changed
 
 
 def sandbox_geometry(

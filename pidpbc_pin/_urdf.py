@@ -49,6 +49,7 @@ from __future__ import annotations
 import codecs
 import contextlib
 import inspect
+import itertools
 import math
 import os
 import re
@@ -60,7 +61,9 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import coal
 import numpy as np
+import pinocchio as pin
 
 from .errors import (
     ConfigurationError,
@@ -70,8 +73,6 @@ from .errors import (
 )
 
 if TYPE_CHECKING:
-    import pinocchio as pin
-
     from .protocols import FloatArray
 
 #: Relative tolerance for CAD rounding in the inertia checks: a tensor is accepted when its
@@ -97,6 +98,9 @@ NO_LIMIT_TEXT = repr(sys.float_info.max)
 #: Values of the ``inertia_check`` option: what a non-physical inertia tensor on a moving
 #: link does (an error, an :class:`InertiaWarning` and a note, a note only).
 INERTIA_CHECKS = ("error", "warn", "off")
+
+#: Attributes of a ``<limit>``, each checked to be a number (or absent).
+_LIMIT_KEYS = ("lower", "upper", "effort", "velocity")
 
 #: Joint types whose ``<limit>`` urdfdom requires.
 _LIMITED_TYPES = ("prismatic", "revolute")
@@ -139,14 +143,6 @@ def caller_stacklevel() -> int:
     return level
 
 
-def _known(encoding: str) -> bool:
-    try:
-        codecs.lookup(encoding)
-    except LookupError:
-        return False
-    return True
-
-
 def short_source(urdf: str) -> str:
     return "URDF string" if "<" in urdf else urdf
 
@@ -167,18 +163,21 @@ def decode_xml_bytes(data: bytes, source: str) -> str:
         else:
             match = _DECLARED_ENCODING.match(data)
             encoding = match.group(1).decode("ascii") if match else "utf-8"
-            if _known(encoding) and codecs.lookup(encoding).name.startswith(("utf-16", "utf-32")):
-                # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
-                # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
-                encoding = "utf-8"
             if b"\x00" in data:
                 raise URDFError(
                     "the file is binary (it contains NUL bytes and no UTF-16/32 byte-order "
                     "mark), not a URDF text file",
                     source,
                 )
-    if not _known(encoding):
-        raise URDFError(f"the XML declaration names the unknown encoding {encoding!r}", source)
+            try:
+                codec = codecs.lookup(encoding)
+            except LookupError:
+                why = f"the XML declaration names the unknown encoding {encoding!r}"
+                raise URDFError(why, source) from None
+            if codec.name.startswith(("utf-16", "utf-32")):
+                # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
+                # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
+                encoding = "utf-8"
     try:
         text = data.decode(encoding)
     except UnicodeDecodeError as exc:
@@ -224,7 +223,6 @@ class UrdfInfo:
     robot_name: str
     joint_types: dict[str, str]  # every joint, URDF order
     joint_parent: dict[str, str]
-    joint_child: dict[str, str]
     transmission_joints: tuple[str, ...]
     xml: str  # normalised text, the one document Pinocchio is given
     notes: tuple[str, ...]
@@ -250,19 +248,14 @@ def _check_xacro(root: ET.Element, source: str) -> None:
                 "template, not a URDF; run xacro first (xacro in.urdf.xacro > out.urdf)",
                 source,
             )
-        for key, val in el.attrib.items():
-            if _XACRO_SUBST.search(val):
+        values = [(f"attribute {k}={v!r}", v) for k, v in el.attrib.items()]
+        for what, value in [*values, (f"the text {(el.text or '').strip()!r}", el.text or "")]:
+            if _XACRO_SUBST.search(value):
                 raise URDFError(
-                    f"attribute {key}={val!r} of <{name}> is an unexpanded xacro expression; "
-                    "run xacro first (xacro in.urdf.xacro > out.urdf)",
+                    f"{what} of <{name}> is an unexpanded xacro expression; run xacro first "
+                    "(xacro in.urdf.xacro > out.urdf)",
                     source,
                 )
-        if el.text and _XACRO_SUBST.search(el.text):
-            raise URDFError(
-                f"the text of <{name}> holds an unexpanded xacro expression "
-                f"{_XACRO_SUBST.search(el.text).group(0)!r}; run xacro first",  # type: ignore[union-attr]
-                source,
-            )
 
 
 def _check_entities(text: str, source: str) -> list[str]:
@@ -333,9 +326,6 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     entities = _check_entities(body, source)
     root = parse_xml(body, source)
     _check_xacro(root, source)
-    # the parse above expanded the entities; Pinocchio's parser reads no DTD (it would drop
-    # an <inertial> whose values are entities): it is given the expanded document
-    changed = bool(_DOCTYPE.search(_prolog(body)))
     if entities:
         notes.append(
             "expanded the XML entities "
@@ -345,67 +335,46 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
         )
     ns = strip_default_namespace(root)
     if ns is not None:
-        changed = True
         notes.append(f"removed the default XML namespace {ns!r} from the element names")
     if root.tag != "robot":
         raise URDFError(f"root element is <{root.tag}>, expected <robot>", source)
-    links = {link.get("name") for link in root.findall("link")}
-    parents = [j.find("parent") for j in root.findall("joint")]
-    named = [p.get("link") for p in parents if p is not None]
-    if "world" in named and "world" not in links:
+    users = [j.get("name") for j in root.findall("joint/parent[@link='world']/..")]
+    if users and root.find("link[@name='world']") is None:
         root.insert(0, ET.Element("link", {"name": "world"}))
-        changed = True
-        users = [
-            j.get("name")
-            for j, p in zip(root.findall("joint"), parents, strict=True)
-            if p is not None and p.get("link") == "world"
-        ]
         notes.append(
             "the parent link 'world' of joint(s) "
             + ", ".join(repr(u) for u in users)
             + ' is not declared: added <link name="world"/>, the fixed world frame'
         )
-    changed = _name_materials(root, notes) or changed
-    changed = _open_limits(root, notes) or changed
-    xml = ET.tostring(root, encoding="unicode") if changed else body
-    return root, xml, notes
+    _name_materials(root, notes)
+    _open_limits(root, notes)
+    # each change has its note; the parse expanded the entities, and Pinocchio's parser reads
+    # no DTD (it would drop an <inertial> whose values are entities): it gets that document
+    changed = notes or _DOCTYPE.search(_prolog(body))
+    return root, ET.tostring(root, encoding="unicode") if changed else body, notes
 
 
-def _name_materials(root: ET.Element, notes: list[str]) -> bool:
+def _name_materials(root: ET.Element, notes: list[str]) -> None:
     """Give every ``<material>`` without a ``name`` attribute an internal one, in place; a
-    note names the links. True when a name was given. An empty name (SolidWorks'
+    note names the links. An empty name (SolidWorks'
     ``name=""``) is left as it is: urdfdom takes it, colour and all."""
     taken = {m.get("name") for m in root.iter("material")}
-    count = given = 0
-    where: list[str] = []
-    for owner in [root, *root.findall("link")]:
-        materials = (
-            owner.findall("material")
-            if owner is root
-            else [m for v in owner.findall("visual") for m in v.findall("material")]
+    free = (n for k in itertools.count() if (n := f"{UNNAMED_MATERIAL_PREFIX}{k}") not in taken)
+    owned = [("the robot", m) for m in root.findall("material")] + [
+        (f"link {link.get('name', '?')!r}", m)
+        for link in root.findall("link")
+        for m in link.findall("visual/material")
+    ]
+    unnamed = [(label, m) for label, m in owned if m.get("name") is None]
+    for _, mat in unnamed:
+        mat.set("name", next(free))
+    where = ", ".join(dict.fromkeys(label for label, _ in unnamed))
+    if unnamed:
+        notes.append(
+            f"{len(unnamed)} <material> element(s) without a name (in {where}) accepted: given "
+            f"internal names {UNNAMED_MATERIAL_PREFIX}N (colours kept); a material plays no "
+            "part in the dynamics"
         )
-        for mat in materials:
-            if mat.get("name") is not None:
-                continue
-            name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
-            while name in taken:
-                count += 1
-                name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
-            mat.set("name", name)
-            taken.add(name)
-            count += 1
-            given += 1
-            label = "the robot" if owner is root else f"link {owner.get('name', '?')!r}"
-            if label not in where:
-                where.append(label)
-    if not where:
-        return False
-    notes.append(
-        f"{given} <material> element(s) without a name (in " + ", ".join(where) + ") accepted: "
-        f"given internal names {UNNAMED_MATERIAL_PREFIX}N (colours kept); a material plays "
-        "no part in the dynamics"
-    )
-    return True
 
 
 def declared_limit(raw: str | None, key: str) -> float | None:
@@ -413,23 +382,18 @@ def declared_limit(raw: str | None, key: str) -> float | None:
     absent, not a number (validation reports those), NaN, or an ``effort`` or ``velocity``
     that is negative or zero (placeholders for "no limit": CAD exporters write 0 where the
     user set nothing, and no actuator or joint has a bound of 0)."""
-    if raw is None:
-        return None
     try:
-        val = float(raw)
-    except ValueError:
+        val = float(raw)  # type: ignore[arg-type]
+    except (TypeError, ValueError):  # absent, not a number
         return None
-    if math.isnan(val) or (key in ("effort", "velocity") and val <= 0.0):
-        return None
-    return val
+    return None if math.isnan(val) or (key in ("effort", "velocity") and val <= 0.0) else val
 
 
-def _open_limits(root: ET.Element, notes: list[str]) -> bool:
+def _open_limits(root: ET.Element, notes: list[str]) -> None:
     """A prismatic or revolute joint without ``<limit>`` gets one of :data:`NO_LIMIT_TEXT`
     on every side (unbounded); a negative effort or velocity is replaced by
-    :data:`NO_LIMIT_TEXT` (undeclared). In place, a note each; True when anything changed."""
+    :data:`NO_LIMIT_TEXT` (undeclared). In place, a note each."""
     unbounded: list[str] = []
-    changed = False
     for joint in root.findall("joint"):
         jname = joint.get("name", "?")
         limit = joint.find("limit")
@@ -441,15 +405,12 @@ def _open_limits(root: ET.Element, notes: list[str]) -> bool:
             continue
         for key in ("effort", "velocity"):
             raw = limit.get(key)
-            if raw is None or declared_limit(raw, key) is not None:
+            try:  # a zero is undeclared too, without a note; not a number: validation names it
+                negative = float(raw) < 0.0  # type: ignore[arg-type]
+            except (TypeError, ValueError):
                 continue
-            try:
-                negative = float(raw) < 0.0  # a zero is undeclared too, without a note
-            except ValueError:
-                continue  # not a number: validation names it
             if negative:
                 limit.set(key, NO_LIMIT_TEXT)
-                changed = True
                 notes.append(
                     f"joint {jname!r} declares a negative {key} limit {raw!r}: taken as "
                     f"undeclared (no {key} limit)"
@@ -459,7 +420,6 @@ def _open_limits(root: ET.Element, notes: list[str]) -> bool:
             "joint(s) " + ", ".join(unbounded) + " declare no <limit>: taken as unbounded "
             "(no position, effort or velocity limit)"
         )
-    return changed or bool(unbounded)
 
 
 # ---------------------------------------------------------------------------- numbers
@@ -500,7 +460,8 @@ def _origin(
 
 
 def rpy_matrix(rpy: FloatArray) -> FloatArray:
-    """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll) of ``rpy`` = (roll, pitch, yaw) [rad]
+    (written out: the shipped models' files are generated with it, to the last bit)."""
     r, p, y = rpy
     cr, sr = math.cos(r), math.sin(r)
     cp, sp = math.cos(p), math.sin(p)
@@ -525,6 +486,17 @@ class Inertial:
     inertia: FloatArray
 
 
+#: Attributes of ``<inertia>`` and the entries (row, column) of the symmetric tensor they set.
+_TENSOR_ENTRIES = {
+    "ixx": (0, 0),
+    "ixy": (0, 1),
+    "ixz": (0, 2),
+    "iyy": (1, 1),
+    "iyz": (1, 2),
+    "izz": (2, 2),
+}
+
+
 def read_inertial(link: ET.Element, source: str) -> Inertial | None:
     """The link's inertial, each number checked finite (URDFError naming link and value)."""
     name = link.get("name", "?")
@@ -545,24 +517,15 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
             )
     tensor = np.zeros((3, 3))
     inertia = inertial.find("inertia")
-    if inertia is not None:
-        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
-        vals = {}
-        for k in keys:
-            raw = inertia.get(k, "0")
-            what = f"link {name!r} has a non-numeric inertia {k}={raw!r}"
-            vals[k] = _float(raw, what, source, link=name)
-            if not math.isfinite(vals[k]):
-                raise URDFError(
-                    f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
-                )
-        tensor = np.array(
-            [
-                [vals["ixx"], vals["ixy"], vals["ixz"]],
-                [vals["ixy"], vals["iyy"], vals["iyz"]],
-                [vals["ixz"], vals["iyz"], vals["izz"]],
-            ]
-        )
+    given = inertia.attrib if inertia is not None else {}
+    for k, (i, j) in _TENSOR_ENTRIES.items():
+        raw = given.get(k, "0")
+        val = _float(raw, f"link {name!r} has a non-numeric inertia {k}={raw!r}", source, link=name)
+        if not math.isfinite(val):
+            raise URDFError(
+                f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
+            )
+        tensor[i, j] = tensor[j, i] = val
     return Inertial(mass, xyz, rpy_matrix(rpy), tensor)
 
 
@@ -570,8 +533,8 @@ def check_inertial(
     link: ET.Element,
     source: str,
     fixed: bool,
-    notes: list[str] | None = None,
-    inertia_check: str = "error",
+    notes: list[str],
+    inertia_check: str,
 ) -> Inertial | None:
     """Physical validation of a link's inertial (module docstring, step 3).
 
@@ -590,28 +553,24 @@ def check_inertial(
     if inl is None:
         return None
     tensor = inl.inertia
-    diag = np.diag(tensor)
-    problem: str | None = None
-    if np.min(diag) < 0.0 and not fixed:
-        problem = (
-            f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
-            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical"
+    moments = "(ixx, iyy, izz = {:.6g}, {:.6g}, {:.6g})".format(*np.diag(tensor))
+    if np.min(np.diag(tensor)) < 0.0 and not fixed:
+        problem: str | None = (
+            f"link {name!r} has a negative principal moment {moments}: not physical"
         )
     elif not np.any(tensor) or (inl.mass == 0.0 and fixed):
         return inl
     elif inl.mass == 0.0:
         problem = (
-            f"link {name!r} has mass 0 but a nonzero inertia tensor (ixx, iyy, izz = "
-            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): a body that carries inertia needs "
-            "a positive mass"
+            f"link {name!r} has mass 0 but a nonzero inertia tensor {moments}: a body that "
+            "carries inertia needs a positive mass"
         )
     else:
         problem = _tensor_problem(name, tensor)
     if problem is None:
         return inl
     if fixed:
-        if notes is not None:
-            notes.append(f"{problem}; accepted because the link is fixed to its parent body")
+        notes.append(f"{problem}; accepted because the link is fixed to its parent body")
         return inl
     if inertia_check == "error":
         raise URDFError(
@@ -621,8 +580,7 @@ def check_inertial(
             source,
             link=name,
         )
-    if notes is not None:
-        notes.append(f"{problem}; loaded anyway (inertia_check={inertia_check!r})")
+    notes.append(f"{problem}; loaded anyway (inertia_check={inertia_check!r})")
     if inertia_check == "warn":
         warnings.warn(
             f"{problem}; loaded anyway because inertia_check='warn' ({source})",
@@ -687,10 +645,7 @@ def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
     limit = joint.find("limit")
     if limit is None:
         return
-    vals = {
-        k: _limit_value(limit, k, jname, source) for k in ("lower", "upper", "effort", "velocity")
-    }
-    lo, hi = vals["lower"], vals["upper"]
+    lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
     if lo is not None and hi is not None and lo > hi:
         raise URDFError(
             f"joint {jname!r} has limits lower={limit.get('lower')} > upper="
@@ -705,15 +660,13 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
     if not jname:
         raise URDFError("a <joint> has no name attribute", source)
     jtype = joint.get("type", "")
-    parent = joint.find("parent")
-    child = joint.find("child")
-    plink = parent.get("link") if parent is not None else None
-    clink = child.get("link") if child is not None else None
-    if plink is None:
-        raise URDFError(f"joint {jname!r} has no <parent link=...>", source, joint=jname)
-    if clink is None:
-        raise URDFError(f"joint {jname!r} has no <child link=...>", source, joint=jname)
-    for role, lname in (("parent", plink), ("child", clink)):
+    ends: list[str] = []
+    for role in ("parent", "child"):
+        end = joint.find(role)
+        lname = end.get("link") if end is not None else None
+        if lname is None:
+            raise URDFError(f"joint {jname!r} has no <{role} link=...>", source, joint=jname)
+        ends.append(lname)
         if lname not in links:
             raise URDFError(
                 f"joint {jname!r} names {role} link {lname!r}, which does not exist",
@@ -721,6 +674,7 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
                 joint=jname,
                 link=lname,
             )
+    plink, clink = ends
     if jtype in _OUTSIDE_TYPES:
         raise URDFError(
             f"joint {jname!r} is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC "
@@ -777,7 +731,6 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         root.get("name", "robot"),
         types,
         parents,
-        children,
         tuple(trans),
         xml,
         tuple(notes),
@@ -813,21 +766,13 @@ def captured_stderr() -> Iterator[list[str]]:
 
 def pinocchio_messages(text: str) -> list[str]:
     """urdfdom's 'Error: ...' / 'Warning: ...' lines, without the source locations."""
-    msgs = []
-    for line in text.splitlines():
-        line = line.strip()
-        if not line or line.startswith("at line"):
-            continue
-        line = re.sub(r"^(Error|Warning|Info|Debug):\s*", "", line)
-        if line and line not in msgs:
-            msgs.append(line)
-    return msgs
+    lines = [line.strip() for line in text.splitlines()]
+    msgs = [re.sub(r"^(Error|Warning|Info|Debug):\s*", "", x) for x in lines if x[:7] != "at line"]
+    return list(dict.fromkeys(m for m in msgs if m))
 
 
 def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
     """``pin.buildModelFromXML`` with urdfdom's messages captured: (model, messages)."""
-    import pinocchio as pin
-
     error: Exception | None = None
     with captured_stderr() as cap:
         try:
@@ -861,8 +806,6 @@ def check_model_inertias(
     Pinocchio read another robot (an ``<inertial>`` it could not parse and dropped): an
     error naming the joint, the masses and urdfdom's messages, never a silent other robot.
     """
-    import pinocchio as pin
-
     expected = [pin.Inertia.Zero() for _ in range(model.njoints)]
     links: dict[int, list[str]] = {j: [] for j in range(model.njoints)}
     for lname, inl in inertials.items():
@@ -881,9 +824,7 @@ def check_model_inertias(
         expected[frame.parentJoint] = expected[frame.parentJoint] + frame.placement.act(body)
         links[frame.parentJoint].append(lname)
     scale = max(
-        [float(np.max(np.abs(i.matrix()))) for i in expected]
-        + [float(np.max(np.abs(i.matrix()))) for i in model.inertias]
-        + [1e-300]
+        [1e-300] + [float(np.max(np.abs(i.matrix()))) for i in (*expected, *model.inertias)]
     )
     for j in range(model.njoints):
         got, want = model.inertias[j], expected[j]
@@ -910,8 +851,6 @@ def check_model_joints(
     it: on the body its parent link belongs to, at that link's frame composed with the
     joint's ``<origin>`` (to :data:`SAME_INERTIA_RTOL` of the largest translation, 1 m at
     least, and of 1 in the rotation)."""
-    import pinocchio as pin
-
     moving = [j for j, t in info.joint_types.items() if t != "fixed"]
     if not moving:
         return
@@ -971,29 +910,19 @@ def primitive_shape(mass: float, inertia: FloatArray) -> tuple[str, FloatArray, 
     return "box", sides, R
 
 
-def _matrix_rpy(R: FloatArray) -> FloatArray:
-    import pinocchio as pin
-
-    return np.asarray(pin.rpy.matrixToRpy(R), dtype=float)
-
-
 def primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Element]:
     """(origin, geometry) elements of the primitive standing for a link's inertial."""
-    if inl is None:
-        kind, sizes, R, com, Rin = "sphere", np.array([0.01]), np.eye(3), np.zeros(3), np.eye(3)
-    else:
-        kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
-        com, Rin = inl.com, inl.rotation
+    if inl is None:  # drawn as no mass
+        inl = Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
+    kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
 
     def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly
         return " ".join(repr(float(x)) for x in values)
 
-    origin = ET.Element("origin", {"xyz": text(com), "rpy": text(_matrix_rpy(Rin @ R))})
+    rpy = pin.rpy.matrixToRpy(inl.rotation @ R)
+    origin = ET.Element("origin", {"xyz": text(inl.com), "rpy": text(rpy)})
     geometry = ET.Element("geometry")
-    if kind == "box":
-        ET.SubElement(geometry, "box", {"size": text(sizes)})
-    else:
-        ET.SubElement(geometry, "sphere", {"radius": repr(float(sizes[0]))})
+    ET.SubElement(geometry, kind, {"size" if kind == "box" else "radius": text(sizes)})
     return origin, geometry
 
 
@@ -1025,9 +954,6 @@ def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source:
 
 def primitive_geometry(model: pin.Model) -> pin.GeometryModel:
     """A visual ``pin.GeometryModel`` of one primitive per body, from ``model.inertias``."""
-    import coal
-    import pinocchio as pin
-
     gmodel = pin.GeometryModel()
     for jid in range(1, model.njoints):
         inertia = model.inertias[jid]

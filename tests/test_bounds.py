@@ -242,7 +242,7 @@ def test_the_frames_of_a_fast_page_are_the_motion_at_that_rate(incline):
     with pytest.warns(FrameBudgetWarning):
         t_b, q_b, rate, _ = vm._frame_budget(incline, traj, None, None, 30.0, 1.0, 301)
     assert rate == pytest.approx(10.0) and len(t_b) == 301
-    t_ref, q_ref = vm._samples(incline, traj, None, None, 30.0, rate)
+    t_ref, q_ref, _ = vm._samples(incline, traj, None, None, 30.0, rate)
     np.testing.assert_array_equal(t_b, t_ref)
     np.testing.assert_allclose(t_b[[0, -1]], [0.0, 100.0], atol=1e-9)
     np.testing.assert_allclose(q_b[:, 0], 0.3 * np.sin(t_b), atol=1e-3)

@@ -240,7 +240,7 @@ def test_save_html_into_an_impossible_folder_fails_before_the_work(tmp_path, tra
         raise AssertionError("the page was built before the path was checked")
 
     # "before the work" asserted by what is called, not by a wall-clock bound (load-dependent)
-    monkeypatch.setattr(viz_meshcat, "_page_parts", never)
+    monkeypatch.setattr(viz_meshcat, "static_html", never)
     (tmp_path / "a_file").write_text("x", encoding="utf-8")
     with pytest.raises(ConfigurationError, match=r"is a file, not a folder"):
         viz_meshcat.save_html(traj, tmp_path / "a_file" / "anim.html")

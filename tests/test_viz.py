@@ -599,7 +599,7 @@ def test_in_memory_scene_equals_meshcat_servers(server_viewer, traj, incline):
     import umsgpack
 
     meshcat = vm._meshcat()
-    frame_t, frame_q = vm._samples(incline, traj, None, None, 15.0, 1.0)
+    frame_t, frame_q, _ = vm._samples(incline, traj, None, None, 15.0, 1.0)
     view = vm.fit_camera(incline, frame_q)
     scenes = []
     for vis in (meshcat.Visualizer(window=vm._RecordingWindow()), server_viewer):

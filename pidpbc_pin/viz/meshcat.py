@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import itertools
 import math
 import os
 import re
@@ -46,7 +47,9 @@ import types
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NoReturn, Protocol, TypeAlias, TypedDict, cast
+from html import escape
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol, TypeAlias, TypedDict, cast
 
 import numpy as np
 import pinocchio as pin
@@ -54,6 +57,7 @@ from numpy.typing import ArrayLike
 
 from .._files import atomic_write, check_output_path
 from .._lazy import lazy_type
+from .._urdf import caller_stacklevel
 from ..errors import (
     ConfigurationError,
     FrameBudgetWarning,
@@ -113,23 +117,15 @@ def _quiet_imports() -> Iterator[None]:
 
 
 def _meshcat() -> types.ModuleType:
+    """The ``meshcat`` module, with ``meshcat.animation`` and Pinocchio's visualiser loaded."""
     try:
         with _quiet_imports():
             import meshcat
             import meshcat.animation  # noqa: F401
+            import pinocchio.visualize  # noqa: F401
     except ImportError as exc:
         raise MeshcatUnavailable(exc) from exc
     return meshcat
-
-
-def _visualizer_class() -> type[MeshcatVisualizer]:
-    _meshcat()
-    try:
-        with _quiet_imports():
-            from pinocchio.visualize import MeshcatVisualizer
-    except ImportError as exc:
-        raise MeshcatUnavailable(exc) from exc
-    return MeshcatVisualizer
 
 
 # --------------------------------------------------------------------------- in-memory window
@@ -170,9 +166,6 @@ class _RecordingWindow:
     of a static page.
     """
 
-    web_url = None
-    zmq_url = None
-
     def __init__(self) -> None:
         self.tree = _Node()
 
@@ -183,22 +176,17 @@ class _RecordingWindow:
         cmd = data["type"]
         path = [p for p in data["path"].split("/") if p]
         blob = umsgpack.packb(data)
-        if cmd == "set_transform":
-            self.tree.find(path).transform = blob
+        if cmd in ("set_transform", "set_animation"):  # the last one counts
+            setattr(self.tree.find(path), cmd[len("set_") :], blob)
         elif cmd == "set_object":
             node = self.tree.find(path)
-            node.object = blob
-            node.properties = []
+            node.object, node.properties = blob, []
         elif cmd == "set_property":
             self.tree.find(path).properties.append(blob)
-        elif cmd == "set_animation":
-            self.tree.find(path).animation = blob
+        elif cmd == "delete" and path:
+            self.tree.find(path[:-1]).children.pop(path[-1], None)
         elif cmd == "delete":
-            if path:
-                parent = self.tree.find(path[:-1])
-                parent.children.pop(path[-1], None)
-            else:
-                self.tree = _Node()
+            self.tree = _Node()
         else:
             raise PidPbcError(f"MeshCat command {cmd!r} needs a live viewer (use play())")
 
@@ -219,25 +207,11 @@ class _RecordingWindow:
     def get_scene(self) -> str:
         return "".join(_page(self.commands()))
 
-    def get_image(self) -> NoReturn:
-        raise PidPbcError("capturing an image needs a browser connected to a live viewer")
-
-    def open(self) -> _RecordingWindow:
-        raise PidPbcError("an in-memory MeshCat scene has no URL to open; use play()")
-
-    def wait(self) -> str:
-        return ""
-
-    def close(self) -> None:
-        return None
-
 
 def _viewer_js() -> str:
     package_file = _meshcat().__file__
     assert package_file is not None  # a regular package, not a namespace one
-    path = os.path.join(os.path.dirname(package_file), "viewer", "dist", "main.min.js")
-    with open(path, encoding="utf-8") as f:
-        js = f.read()
+    js = Path(package_file).with_name("viewer").joinpath("dist", "main.min.js").read_text("utf-8")
     # An inline <script> ends at the first "</script"; MeshCat's bundle has none, but guard.
     return js.replace("</script", "<\\/script")
 
@@ -262,7 +236,7 @@ def _page(
 <html>
 <head>
 <meta charset="utf-8">
-<title>{_escape(title)}</title>
+<title>{escape(title, quote=False)}</title>
 <style>
 body {{ margin: 0; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
@@ -272,7 +246,7 @@ body {{ margin: 0; }}
 </head>
 <body>
 <div id="meshcat-pane"></div>
-{f'<div id="pidpbc-note">{_escape(note)}</div>' if note else ""}
+{f'<div id="pidpbc-note">{escape(note, quote=False)}</div>' if note else ""}
 <script>
 {_viewer_js()}
 </script>
@@ -298,10 +272,6 @@ def _check_self_contained(parts: Sequence[str]) -> None:
     urls = external_urls("".join(parts[0::2]))
     if urls:
         raise NotSelfContained(urls)
-
-
-def _escape(text: str) -> str:
-    return text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
 
 
 # --------------------------------------------------------------------------- URL check
@@ -366,10 +336,9 @@ class CameraView:
             fov = number("fov_deg", self.fov_deg, low=0.0, high=180.0, open_low=True)
             if fov >= 180.0:
                 raise ConfigurationError(f"fov_deg must be in (0, 180), got {self.fov_deg}")
+            object.__setattr__(self, "fov_deg", fov)
         object.__setattr__(self, "target", target)
         object.__setattr__(self, "position", position)
-        if self.fov_deg is not None:
-            object.__setattr__(self, "fov_deg", float(self.fov_deg))
 
     def apply(self, vis: Visualizer) -> None:
         """Point MeshCat's default camera of ``vis`` (a ``meshcat.Visualizer``) this way.
@@ -425,17 +394,13 @@ def _local_box(geometry_object: pin.GeometryObject) -> FloatArray | None:
         return None  # unbounded shapes (planes, half-spaces)
     scale = np.asarray(geometry_object.meshScale, dtype=float).reshape(-1)
     lo, hi = lo * scale, hi * scale
-    return np.array(
-        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    )
+    return np.array(list(itertools.product(*zip(lo, hi, strict=True))))
 
 
 def _motion_boxes(
     robot: Robot, qs: FloatArray, max_frames: int = 200
 ) -> tuple[tuple[FloatArray, FloatArray] | None, tuple[FloatArray, FloatArray] | None]:
     """World bounding boxes (lo, hi) [m] of the moving and of the static visuals over qs."""
-    import pinocchio as pin
-
     model = robot.model
     gmodel = robot.visual_model
     data = model.createData()
@@ -465,34 +430,23 @@ def _motion_boxes(
     return bounds(moving), bounds(static)
 
 
-def _joint_axes(robot: Robot, q: FloatArray) -> list[tuple[str, FloatArray]]:
-    """(kind, unit world axis) of each joint at q: rotation axis or sliding direction."""
-    import pinocchio as pin
-
-    data = robot.model.createData()
-    J = pin.computeJointJacobians(robot.model, data, robot.configuration(q))
-    axes = []
-    for k in range(robot.model.nv):
-        w, v = J[3:, k], J[:3, k]
-        if np.linalg.norm(w) > 1e-9:
-            axes.append(("revolute", w / np.linalg.norm(w)))
-        elif np.linalg.norm(v) > 1e-9:
-            axes.append(("prismatic", v / np.linalg.norm(v)))
-    return axes
-
-
 def _view_axis(robot: Robot, qs: FloatArray, lo: FloatArray, hi: FloatArray) -> str:
     """The horizontal world axis, x or y, to look along so that the motion is seen flat.
 
-    Revolute axes along it and sliding directions across it count for it; when that does
-    not decide, the axis along which the bodies' bounding box is thinnest wins.
+    At the first configuration, each joint's unit world rotation axis (a revolute joint) or
+    sliding direction (a prismatic one) adds its |x| and |y| components to, respectively
+    subtracts them from, the scores of x and y; when that does not decide, the axis along
+    which the bodies' bounding box is thinnest wins.
     """
-    score = {"x": 0.0, "y": 0.0}
-    for kind, axis in _joint_axes(robot, qs[0]):
-        for name, e in (("x", 0), ("y", 1)):
-            score[name] += abs(axis[e]) if kind == "revolute" else -abs(axis[e])
-    if abs(score["x"] - score["y"]) > 1e-6:
-        return max(score, key=lambda k: score[k])
+    J = pin.computeJointJacobians(robot.model, robot.model.createData(), robot.configuration(qs[0]))
+    score = np.zeros(2)  # x, y
+    for w, v in zip(J[3:].T, J[:3].T, strict=True):
+        if np.linalg.norm(w) > 1e-9:
+            score += np.abs(w[:2]) / np.linalg.norm(w)
+        elif np.linalg.norm(v) > 1e-9:
+            score -= np.abs(v[:2]) / np.linalg.norm(v)
+    if abs(score[0] - score[1]) > 1e-6:
+        return "x" if score[0] > score[1] else "y"
     return "x" if (hi[0] - lo[0]) < (hi[1] - lo[1]) else "y"
 
 
@@ -592,13 +546,13 @@ def _samples(
     t: ArrayLike | None,
     fps: float,
     rate: float,
-) -> tuple[FloatArray, FloatArray]:
-    """Frame times on the simulation clock [s] and configurations (K, n), ``fps`` per second
-    of playback (so one frame per ``rate / fps`` seconds of simulated time)."""
-    if not (fps > 0 and math.isfinite(fps)):
-        raise ConfigurationError(f"fps must be positive, got {fps}")
-    if not (rate > 0 and math.isfinite(rate)):
-        raise ConfigurationError(f"rate must be positive, got {rate}")
+    max_frames: int | None = None,
+) -> tuple[FloatArray, FloatArray, float]:
+    """Frame times on the simulation clock [s], configurations (K, n) and playback rate:
+    ``fps`` frames per second of playback, one per ``rate / fps`` seconds of simulated time;
+    at most ``max_frames`` frames, the rate raised so that the whole motion fits."""
+    fps = number("fps", fps, low=0.0, open_low=True)
+    rate = number("rate", rate, low=0.0, open_low=True)
     if traj is not None:
         times = np.asarray(traj.t, dtype=float)
         qs = np.asarray(traj.q, dtype=float)
@@ -618,19 +572,22 @@ def _samples(
         keep = np.append(np.diff(times) > 0, True)
         times, qs = times[keep], qs[keep]
     if len(qs) == 1:
-        return times[:1], qs[:1]
-    count = int(math.floor((times[-1] - times[0]) * fps / rate + 1e-9)) + 1
+        return times[:1], qs[:1], rate
+    span = float(times[-1] - times[0])
+    if max_frames is not None and span * fps / rate + 1e-9 >= max_frames:
+        rate = span * fps / (max_frames - 1)  # the motion in (max_frames - 1) / fps s of playback
+    count = int(math.floor(span * fps / rate + 1e-9)) + 1
     frame_t = times[0] + np.arange(count) * rate / fps
     frame_q = np.stack([np.interp(frame_t, times, qs[:, i]) for i in range(robot.n)], axis=1)
-    return frame_t, frame_q
+    return frame_t, frame_q, rate
 
 
 def _load(
     robot: Robot, vis: Visualizer, camera: CameraView | None, grid: bool
 ) -> MeshcatVisualizer:
     """A Pinocchio MeshcatVisualizer of ``robot`` drawing into the meshcat Visualizer ``vis``."""
-    cls = _visualizer_class()
-    viz = cls(robot.model, None, robot.visual_model)
+    _meshcat()
+    viz = pin.visualize.MeshcatVisualizer(robot.model, None, robot.visual_model)
     with _quiet_imports():
         viz.initViewer(viewer=vis)
         viz.loadViewerModel(rootNodeName=ROOT_NODE)
@@ -677,58 +634,6 @@ def static_html(
     max_frames: int = MAX_FRAMES,
 ) -> str:
     """The self-contained HTML page of :func:`save_html`, as a string."""
-    return "".join(
-        _page_parts(
-            traj_or_robot, q, t, fps, rate, camera, play, loop, start_time, grid, title, robot,
-            max_frames,
-        )
-    )  # fmt: skip
-
-
-def _frame_budget(
-    robot: Robot,
-    traj: TrajectoryLike | None,
-    q: ArrayLike | None,
-    t: ArrayLike | None,
-    fps: float,
-    rate: float,
-    max_frames: int,
-) -> tuple[FloatArray, FloatArray, float, str]:
-    """(frame times, frame configurations, playback rate, note): at most ``max_frames``
-    frames, the rate raised when the motion at ``rate`` would need more."""
-    if isinstance(max_frames, bool) or not isinstance(max_frames, (int, np.integer)):
-        raise ConfigurationError(f"max_frames must be an int >= 2, got {max_frames!r}")
-    if max_frames < 2:
-        raise ConfigurationError(f"max_frames must be an int >= 2, got {max_frames!r}")
-    frame_t, frame_q = _samples(robot, traj, q, t, fps, rate)
-    if len(frame_q) <= max_frames:
-        return frame_t, frame_q, rate, ""
-    span = float(frame_t[-1] - frame_t[0])
-    fast = span * fps / (max_frames - 1)  # the motion in (max_frames - 1) / fps s of playback
-    frame_t, frame_q = _samples(robot, traj, q, t, fps, fast)
-    note = (
-        f"played at {fast:.4g}x real time (asked: {rate:.4g}x): {span:.6g} s of simulated "
-        f"time in {len(frame_q)} frames, the frame budget (max_frames = {max_frames})"
-    )
-    warnings.warn(FrameBudgetWarning(note), stacklevel=4)
-    return frame_t, frame_q, fast, note
-
-
-def _page_parts(
-    traj_or_robot: TrajectoryLike | Robot,
-    q: ArrayLike | None,
-    t: ArrayLike | None,
-    fps: float,
-    rate: float,
-    camera: CameraSpec,
-    play: bool,
-    loop: bool,
-    start_time: float | None,
-    grid: bool,
-    title: str | None,
-    robot: Robot | None,
-    max_frames: int,
-) -> list[str]:
     meshcat = _meshcat()
     robot, traj = _robot_of(traj_or_robot, robot)
     frame_t, frame_q, rate, note = _frame_budget(robot, traj, q, t, fps, rate, max_frames)
@@ -744,9 +649,7 @@ def _page_parts(
         vis.set_animation(anim, play=bool(play), repetitions=math.inf if loop else 1)
         duration = (len(frame_q) - 1) / fps
         if start_time is not None:
-            start = float(start_time)
-            if not math.isfinite(start):
-                raise ConfigurationError(f"start_time must be finite, got {start_time}")
+            start = number("start_time", start_time)
             # seconds of playback: simulated time from the first frame, divided by rate
             seek = min(max((start - frame_t[0]) / rate, 0.0), duration)
             after = _seek_js(seek, bool(play))
@@ -756,7 +659,36 @@ def _page_parts(
         after += f"\n// pidpbc_pin: {note}"
     parts = _page(window.commands(), after=after, title=label, note=note)
     _check_self_contained(parts)
-    return parts
+    return "".join(parts)
+
+
+def _frame_budget(
+    robot: Robot,
+    traj: TrajectoryLike | None,
+    q: ArrayLike | None,
+    t: ArrayLike | None,
+    fps: float,
+    rate: float,
+    max_frames: int,
+) -> tuple[FloatArray, FloatArray, float, str]:
+    """(frame times, frame configurations, playback rate, note): at most ``max_frames``
+    frames, the rate raised when the motion at ``rate`` would need more."""
+    if (
+        isinstance(max_frames, bool)
+        or not isinstance(max_frames, (int, np.integer))
+        or max_frames < 2
+    ):
+        raise ConfigurationError(f"max_frames must be an int >= 2, got {max_frames!r}")
+    frame_t, frame_q, fast = _samples(robot, traj, q, t, fps, rate, max_frames)
+    if fast == rate:
+        return frame_t, frame_q, rate, ""
+    span = float(frame_t[-1] - frame_t[0])
+    note = (
+        f"played at {fast:.4g}x real time (asked: {rate:.4g}x): {span:.6g} s of simulated "
+        f"time in {len(frame_q)} frames, the frame budget (max_frames = {max_frames})"
+    )
+    warnings.warn(FrameBudgetWarning(note), stacklevel=caller_stacklevel())
+    return frame_t, frame_q, fast, note
 
 
 def _seek_js(seconds: float, keep_playing: bool) -> str:
@@ -782,8 +714,6 @@ def _animation(
     Keys are rigid placements (position, quaternion) of each visual; mesh scales stay those
     of the static scene, since an animation track of MeshCat carries no scale.
     """
-    import pinocchio as pin
-
     anim = meshcat.animation.Animation(default_framerate=fps)
     gmodel = viz.visual_model
     gdata = viz.visual_data
@@ -856,14 +786,24 @@ def save_html(
             :data:`WRITE_CHUNK` slice); no file is left at ``path`` (the old one stays).
     """
     path = check_output_path(path, "path", create_parents=True)  # checked before the work
-    parts = _page_parts(
-        traj_or_robot, q, t, fps, rate, camera, play, loop, start_time, grid, title, robot,
-        max_frames,
-    )  # fmt: skip
+    page = static_html(
+        traj_or_robot,
+        q,
+        t=t,
+        fps=fps,
+        rate=rate,
+        camera=camera,
+        play=play,
+        loop=loop,
+        start_time=start_time,
+        grid=grid,
+        title=title,
+        robot=robot,
+        max_frames=max_frames,
+    )
     with atomic_write(path, "w", argument="path", create_parents=True) as f:
-        for part in parts:
-            for i in range(0, len(part), WRITE_CHUNK):
-                f.write(part[i : i + WRITE_CHUNK])
+        for i in range(0, len(page), WRITE_CHUNK):
+            f.write(page[i : i + WRITE_CHUNK])
     return path
 
 
@@ -952,7 +892,7 @@ def play(
     """
     meshcat = _meshcat()
     robot, traj = _robot_of(traj_or_robot, robot)
-    frame_t, frame_q = _samples(robot, traj, q, t, fps, rate)
+    frame_t, frame_q, _ = _samples(robot, traj, q, t, fps, rate)
     view = _camera(robot, frame_q, camera)
     created = viewer is None
     if viewer is not None and hasattr(viewer, "viewer") and hasattr(viewer, "display"):
