@@ -197,9 +197,7 @@ def read_urdf(urdf: object) -> tuple[str, str | None]:
     if isinstance(urdf, (bytes, bytearray)):
         return decode_xml_bytes(bytes(urdf), "URDF bytes"), None
     if isinstance(urdf, os.PathLike) or (isinstance(urdf, str) and "<" not in urdf):
-        path = os.fspath(urdf)
-        if not isinstance(path, str):
-            path = os.fsdecode(path)
+        path = os.fsdecode(urdf)
         if os.path.isdir(path):
             raise URDFError(f"the URDF path {path!r} is a directory, not a file", path)
         if not os.path.isfile(path):
@@ -630,9 +628,12 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
     return val
 
 
-def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
-    """Finite origin, finite nonzero axis, numeric limits with lower <= upper."""
-    _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
+def check_joint_numbers(
+    joint: ET.Element, jname: str, source: str
+) -> tuple[FloatArray, FloatArray]:
+    """Finite origin, finite nonzero axis, numeric limits with lower <= upper; returns the
+    origin (xyz [m], rpy [rad])."""
+    origin = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
     axis_el = joint.find("axis")
     if axis_el is not None and joint.get("type") != "fixed":
         axis = _numbers(
@@ -644,7 +645,7 @@ def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
             )
     limit = joint.find("limit")
     if limit is None:
-        return
+        return origin
     lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
     if lo is not None and hi is not None and lo > hi:
         raise URDFError(
@@ -653,9 +654,13 @@ def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
             source,
             joint=jname,
         )
+    return origin
 
 
-def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, str, str, str]:
+def _check_joint(
+    joint: ET.Element, links: set[str], source: str
+) -> tuple[str, str, str, str, tuple[FloatArray, FloatArray]]:
+    """(name, type, parent link, child link, origin (xyz, rpy)) of a checked joint."""
     jname = joint.get("name")
     if not jname:
         raise URDFError("a <joint> has no name attribute", source)
@@ -696,8 +701,7 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
             source,
             joint=jname,
         )
-    check_joint_numbers(joint, jname, source)
-    return jname, jtype, plink, clink
+    return jname, jtype, plink, clink, check_joint_numbers(joint, jname, source)
 
 
 def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo:
@@ -715,28 +719,21 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         raise URDFError("the URDF has no <link>", source)
     types: dict[str, str] = {}
     parents: dict[str, str] = {}
-    children: dict[str, str] = {}
     origins: dict[str, tuple[FloatArray, FloatArray]] = {}
+    moved: set[str] = set()  # links moved by their own joint
     for joint in root.findall("joint"):
-        jname, jtype, plink, clink = _check_joint(joint, set(links), source)
-        types[jname], parents[jname], children[jname] = jtype, plink, clink
-        origins[jname] = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
-    moved = {c for j, c in children.items() if types[j] != "fixed"}
+        jname, types[jname], parents[jname], clink, origins[jname] = _check_joint(
+            joint, set(links), source
+        )
+        if types[jname] != "fixed":
+            moved.add(clink)
     inertials = {
         lname: check_inertial(link, source, lname not in moved, notes, inertia_check)
         for lname, link in links.items()
     }
-    trans = [j.get("name", "") for j in root.findall("transmission/joint") if j.get("name")]
-    return UrdfInfo(
-        root.get("name", "robot"),
-        types,
-        parents,
-        tuple(trans),
-        xml,
-        tuple(notes),
-        inertials,
-        origins,
-    )
+    trans = tuple(j.get("name", "") for j in root.findall("transmission/joint") if j.get("name"))
+    name = root.get("name", "robot")
+    return UrdfInfo(name, types, parents, trans, xml, tuple(notes), inertials, origins)
 
 
 # ---------------------------------------------------------------------------- Pinocchio
@@ -852,10 +849,7 @@ def check_model_joints(
     joint's ``<origin>`` (to :data:`SAME_INERTIA_RTOL` of the largest translation, 1 m at
     least, and of 1 in the rotation)."""
     moving = [j for j, t in info.joint_types.items() if t != "fixed"]
-    if not moving:
-        return
-    lengths = [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()]
-    scale = max([1.0, *lengths])
+    scale = max([1.0] + [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()])
     said = "; ".join(messages) if messages else "no message"
     for jname in moving:
         plink = info.joint_parent[jname]
@@ -955,20 +949,15 @@ def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source:
 def primitive_geometry(model: pin.Model) -> pin.GeometryModel:
     """A visual ``pin.GeometryModel`` of one primitive per body, from ``model.inertias``."""
     gmodel = pin.GeometryModel()
+    frames = enumerate(model.frames)  # the first frame of each joint (none: the universe's)
+    first = {f.parentJoint: k for k, f in reversed(list(frames)) if f.type == pin.FrameType.JOINT}
     for jid in range(1, model.njoints):
         inertia = model.inertias[jid]
         kind, sizes, R = primitive_shape(float(inertia.mass), np.array(inertia.inertia))
         shape = coal.Box(*sizes) if kind == "box" else coal.Sphere(float(sizes[0]))
         placement = pin.SE3(R, np.array(inertia.lever))
-        frame = next(
-            (
-                k
-                for k, f in enumerate(model.frames)
-                if f.parentJoint == jid and f.type == pin.FrameType.JOINT
-            ),
-            0,
-        )
-        obj = pin.GeometryObject(f"{model.names[jid]}_primitive", jid, frame, placement, shape)
+        name = f"{model.names[jid]}_primitive"
+        obj = pin.GeometryObject(name, jid, first.get(jid, 0), placement, shape)
         obj.meshColor = np.array([0.6, 0.6, 0.65, 1.0])
         gmodel.addGeometryObject(obj)
     return gmodel

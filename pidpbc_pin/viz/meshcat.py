@@ -393,8 +393,7 @@ def _local_box(geometry_object: pin.GeometryObject) -> FloatArray | None:
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
         return None  # unbounded shapes (planes, half-spaces)
     scale = np.asarray(geometry_object.meshScale, dtype=float).reshape(-1)
-    lo, hi = lo * scale, hi * scale
-    return np.array(list(itertools.product(*zip(lo, hi, strict=True))))
+    return np.array(list(itertools.product(*zip(lo * scale, hi * scale, strict=True))))
 
 
 def _motion_boxes(
@@ -413,8 +412,7 @@ def _motion_boxes(
     for q in sample:
         pin.forwardKinematics(model, data, robot.configuration(q))
         pin.updateGeometryPlacements(model, data, gmodel, gdata)
-        for k, g in enumerate(gmodel.geometryObjects):
-            corners = boxes[k]
+        for k, (g, corners) in enumerate(zip(gmodel.geometryObjects, boxes, strict=True)):
             if corners is None:
                 continue
             M = gdata.oMg[k]
