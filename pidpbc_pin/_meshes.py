@@ -216,19 +216,17 @@ class MeshSandbox:
             _Refused: the mesh exists but is not allowed.
         """
         real = self.resolve(name)
-        if real is None:
-            return None
+        return None if real is None else self.copy(real, f"mesh {name!r} (link {link!r})")
+
+    def copy(self, real: str, owner: str) -> str:
+        """The path of the sanitised copy of the mesh file ``real`` (its references
+        resolved beside it, within the roots), refused unless of a format of
+        :data:`MESH_FORMATS`."""
         suffix = os.path.splitext(real)[1].lower()
         if suffix not in MESH_FORMATS:
             raise _Refused(
                 f"{real!r}: the format {suffix or '(no suffix)'!r} is not one of {MESH_FORMATS}"
             )
-        return self.copy(real, f"mesh {name!r} (link {link!r})")
-
-    def copy(self, real: str, owner: str) -> str:
-        """The path of the sanitised copy of the mesh file ``real`` (its references
-        resolved beside it, within the roots)."""
-        suffix = os.path.splitext(real)[1].lower()
         if real in self._copies:
             return self._copies[real]
         data = self._read(real)
@@ -293,8 +291,7 @@ class MeshSandbox:
                     with contextlib.suppress(ValueError):
                         parents[parent].remove(parent)  # an image without its file
             else:
-                for child in list(init):
-                    init.remove(child)
+                del init[:]  # a COLLADA 1.5 <ref>
                 init.text = copy
         namespace = _urdf.strip_default_namespace(root)
         if namespace is not None:  # written as the default namespace, as it came

@@ -942,8 +942,7 @@ def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source:
     origin, new_geom = primitive_geometry_element(inl)
     for old in visual.findall("origin") + [geom]:
         visual.remove(old)
-    visual.insert(0, new_geom)
-    visual.insert(0, origin)
+    visual[0:0] = [origin, new_geom]
 
 
 def primitive_geometry(model: pin.Model) -> pin.GeometryModel:

@@ -194,14 +194,9 @@ class _RecordingWindow:
         """Scene commands in tree order, animations last (they refer to the nodes)."""
         scene: list[bytes] = []
         animations: list[bytes] = []
-        for node in self.tree.walk():
-            if node.object is not None:
-                scene.append(node.object)
-            scene.extend(node.properties)
-            if node.transform is not None:
-                scene.append(node.transform)
-            if node.animation is not None:
-                animations.append(node.animation)
+        for node in self.tree.walk():  # object, its properties in order, then its transform
+            scene += [c for c in (node.object, *node.properties, node.transform) if c is not None]
+            animations += [node.animation] if node.animation is not None else []
         return scene + animations
 
     def get_scene(self) -> str:
