@@ -159,17 +159,6 @@ def _locked_temporary(folder: str, prefix: str, suffix: str) -> tuple[int, str]:
         os.close(fd)  # pragma: no cover - removed by a cleaner before it was locked
 
 
-def _resolved(target: str) -> tuple[str, bool]:
-    """(the path to write, whether to write it directly): symlinks resolved; an existing
-    target that is not a regular file (device, FIFO, socket) is written directly."""
-    real = os.path.realpath(target)
-    try:
-        mode = os.stat(real).st_mode
-    except OSError:
-        return real, False
-    return real, not stat.S_ISREG(mode)
-
-
 def _umask() -> int:
     """The process's umask, read without changing it where the system allows."""
     with contextlib.suppress(OSError, ValueError):
@@ -219,6 +208,12 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
     A symlink is judged by the file it points to (its folder must be writable); an existing
     device or FIFO only needs to be writable itself.
     """
+    return _checked(path, argument, create_parents)[0]
+
+
+def _checked(path: object, argument: str, create_parents: bool) -> tuple[str, str, bool]:
+    """(the path as given, the path to write, whether to write it directly): see
+    :func:`check_output_path`."""
     text = _path_text(path, argument)
     if not text.strip():
         raise ConfigurationError(f"{argument} is empty ({text!r}); give a file path")
@@ -226,11 +221,15 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
         raise ConfigurationError(f"{argument} contains a NUL character: {text!r}")
     if os.path.isdir(text):
         raise ConfigurationError(f"{argument} = {text!r} is a folder; give a file path")
-    real, direct = _resolved(text)
-    if direct:  # a device or a FIFO: written in place, its folder need not be writable
+    real = os.path.realpath(text)  # a symlink resolved
+    try:  # an existing device, FIFO or socket is written directly, never replaced
+        direct = not stat.S_ISREG(os.stat(real).st_mode)
+    except OSError:
+        direct = False
+    if direct:  # its folder need not be writable
         if not os.access(real, os.W_OK):
             raise ConfigurationError(f"{argument} = {text!r} is not writable")
-        return text
+        return text, real, True
     parent = os.path.dirname(real)
     if not os.path.isdir(parent):
         if os.path.exists(parent):
@@ -254,7 +253,7 @@ def check_output_path(path: object, argument: str = "path", *, create_parents: b
             f"{argument} = {text!r}: the folder {parent!r} is not writable; accepted: a path "
             "inside a writable folder"
         )
-    return text
+    return text, real, False
 
 
 @contextlib.contextmanager
@@ -265,8 +264,7 @@ def _replacing(
     ``.tmp``, then the target's suffix if ``keep_suffix``), renamed onto ``path`` when the
     block succeeds and removed when it fails; ``(None, path)`` for a device or FIFO, written
     in place. A symlink is resolved first."""
-    target = check_output_path(path, argument, create_parents=create_parents)
-    real, direct = _resolved(target)
+    target, real, direct = _checked(path, argument, create_parents)
     if direct:
         yield None, real
         return

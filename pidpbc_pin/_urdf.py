@@ -503,16 +503,11 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
         return None
     xyz, rpy = _origin(inertial.find("origin"), f"link {name!r} inertial", source, link=name)
     mass_el = inertial.find("mass")
-    mass = 0.0
-    if mass_el is not None:
-        raw = mass_el.get("value", "0")
-        mass = _float(raw, f"link {name!r} has a non-numeric mass {raw!r}", source, link=name)
-        if not math.isfinite(mass) or mass < 0.0:
-            raise URDFError(
-                f"link {name!r} has mass {mass}: a mass must be finite and >= 0",
-                source,
-                link=name,
-            )
+    raw = mass_el.get("value", "0") if mass_el is not None else "0"
+    mass = _float(raw, f"link {name!r} has a non-numeric mass {raw!r}", source, link=name)
+    if not math.isfinite(mass) or mass < 0.0:
+        why = f"link {name!r} has mass {mass}: a mass must be finite and >= 0"
+        raise URDFError(why, source, link=name)
     tensor = np.zeros((3, 3))
     inertia = inertial.find("inertia")
     given = inertia.attrib if inertia is not None else {}
@@ -621,8 +616,7 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
     raw = limit.get(key)
     if raw is None:
         return None
-    what = f"joint {jname!r} has a non-numeric limit {key}={raw!r}"
-    val = _float(raw, what, source, joint=jname)
+    val = _float(raw, f"joint {jname!r} has a non-numeric limit {key}={raw!r}", source, joint=jname)
     if math.isnan(val):
         raise URDFError(f"joint {jname!r} has limit {key}={raw!r} (NaN)", source, joint=jname)
     return val
