@@ -85,8 +85,6 @@ INERTIA_RTOL = 1e-3
 #: Density [kg/m^3] of the sphere drawn for a point mass whose mesh is missing (water).
 PRIMITIVE_DENSITY = 1000.0
 
-XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
-
 #: Prefix of the internal name given to a ``<material>`` without one (urdfdom needs a name;
 #: its colour is kept), followed by a counter.
 UNNAMED_MATERIAL_PREFIX = "pidpbc_unnamed_material_"
@@ -240,7 +238,7 @@ def _check_xacro(root: ET.Element, source: str) -> None:
         if not isinstance(el.tag, str):
             continue
         ns, name = _local(el.tag)
-        if ns == XACRO_NAMESPACE or ns and ns.rstrip("/#").endswith("xacro"):
+        if ns and ns.rstrip("/#").endswith("xacro"):  # http://www.ros.org/wiki/xacro, ...
             raise URDFError(
                 f"the file contains the xacro element <xacro:{name}>: it is a xacro "
                 "template, not a URDF; run xacro first (xacro in.urdf.xacro > out.urdf)",
