@@ -38,9 +38,10 @@ Used by :class:`~pidpbc_pin.robot.Robot`; nothing here is public API. The steps,
    (:func:`check_model_inertias`, :func:`check_model_joints`): an ``<inertial>`` or a joint
    it could not parse is an error, never a silent other robot.
 
-Visual geometry (:func:`visual_xml`): a mesh file that cannot be found is replaced by a box
-with the principal moments of the link's inertial (or a sphere for a point mass), with a
-warning naming the file, so that drawing a robot never fails after a simulation ran.
+Visual geometry (:func:`to_primitive`): a mesh file that cannot be found or is refused
+(:mod:`pidpbc_pin._meshes`) is replaced by a box with the principal moments of the link's
+inertial (or a sphere for a point mass), so that drawing a robot never fails after a
+simulation ran.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from __future__ import annotations
 import codecs
 import contextlib
 import inspect
+import itertools
 import math
 import os
 import re
@@ -59,19 +61,18 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import coal
 import numpy as np
+import pinocchio as pin
 
 from .errors import (
     ConfigurationError,
     InertiaWarning,
-    MeshNotFoundWarning,
     URDFError,
     URDFFileNotFound,
 )
 
 if TYPE_CHECKING:
-    import pinocchio as pin
-
     from .protocols import FloatArray
 
 #: Relative tolerance for CAD rounding in the inertia checks: a tensor is accepted when its
@@ -84,8 +85,6 @@ INERTIA_RTOL = 1e-3
 #: Density [kg/m^3] of the sphere drawn for a point mass whose mesh is missing (water).
 PRIMITIVE_DENSITY = 1000.0
 
-XACRO_NAMESPACE = "http://www.ros.org/wiki/xacro"
-
 #: Prefix of the internal name given to a ``<material>`` without one (urdfdom needs a name;
 #: its colour is kept), followed by a counter.
 UNNAMED_MATERIAL_PREFIX = "pidpbc_unnamed_material_"
@@ -97,6 +96,9 @@ NO_LIMIT_TEXT = repr(sys.float_info.max)
 #: Values of the ``inertia_check`` option: what a non-physical inertia tensor on a moving
 #: link does (an error, an :class:`InertiaWarning` and a note, a note only).
 INERTIA_CHECKS = ("error", "warn", "off")
+
+#: Attributes of a ``<limit>``, each checked to be a number (or absent).
+_LIMIT_KEYS = ("lower", "upper", "effort", "velocity")
 
 #: Joint types whose ``<limit>`` urdfdom requires.
 _LIMITED_TYPES = ("prismatic", "revolute")
@@ -139,14 +141,6 @@ def caller_stacklevel() -> int:
     return level
 
 
-def _known(encoding: str) -> bool:
-    try:
-        codecs.lookup(encoding)
-    except LookupError:
-        return False
-    return True
-
-
 def short_source(urdf: str) -> str:
     return "URDF string" if "<" in urdf else urdf
 
@@ -167,18 +161,21 @@ def decode_xml_bytes(data: bytes, source: str) -> str:
         else:
             match = _DECLARED_ENCODING.match(data)
             encoding = match.group(1).decode("ascii") if match else "utf-8"
-            if _known(encoding) and codecs.lookup(encoding).name.startswith(("utf-16", "utf-32")):
-                # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
-                # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
-                encoding = "utf-8"
             if b"\x00" in data:
                 raise URDFError(
                     "the file is binary (it contains NUL bytes and no UTF-16/32 byte-order "
                     "mark), not a URDF text file",
                     source,
                 )
-    if not _known(encoding):
-        raise URDFError(f"the XML declaration names the unknown encoding {encoding!r}", source)
+            try:
+                codec = codecs.lookup(encoding)
+            except LookupError:
+                why = f"the XML declaration names the unknown encoding {encoding!r}"
+                raise URDFError(why, source) from None
+            if codec.name.startswith(("utf-16", "utf-32")):
+                # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
+                # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
+                encoding = "utf-8"
     try:
         text = data.decode(encoding)
     except UnicodeDecodeError as exc:
@@ -198,9 +195,7 @@ def read_urdf(urdf: object) -> tuple[str, str | None]:
     if isinstance(urdf, (bytes, bytearray)):
         return decode_xml_bytes(bytes(urdf), "URDF bytes"), None
     if isinstance(urdf, os.PathLike) or (isinstance(urdf, str) and "<" not in urdf):
-        path = os.fspath(urdf)
-        if not isinstance(path, str):
-            path = os.fsdecode(path)
+        path = os.fsdecode(urdf)
         if os.path.isdir(path):
             raise URDFError(f"the URDF path {path!r} is a directory, not a file", path)
         if not os.path.isfile(path):
@@ -224,7 +219,6 @@ class UrdfInfo:
     robot_name: str
     joint_types: dict[str, str]  # every joint, URDF order
     joint_parent: dict[str, str]
-    joint_child: dict[str, str]
     transmission_joints: tuple[str, ...]
     xml: str  # normalised text, the one document Pinocchio is given
     notes: tuple[str, ...]
@@ -244,25 +238,20 @@ def _check_xacro(root: ET.Element, source: str) -> None:
         if not isinstance(el.tag, str):
             continue
         ns, name = _local(el.tag)
-        if ns == XACRO_NAMESPACE or ns and ns.rstrip("/#").endswith("xacro"):
+        if ns and ns.rstrip("/#").endswith("xacro"):  # http://www.ros.org/wiki/xacro, ...
             raise URDFError(
                 f"the file contains the xacro element <xacro:{name}>: it is a xacro "
                 "template, not a URDF; run xacro first (xacro in.urdf.xacro > out.urdf)",
                 source,
             )
-        for key, val in el.attrib.items():
-            if _XACRO_SUBST.search(val):
+        values = [(f"attribute {k}={v!r}", v) for k, v in el.attrib.items()]
+        for what, value in [*values, (f"the text {(el.text or '').strip()!r}", el.text or "")]:
+            if _XACRO_SUBST.search(value):
                 raise URDFError(
-                    f"attribute {key}={val!r} of <{name}> is an unexpanded xacro expression; "
-                    "run xacro first (xacro in.urdf.xacro > out.urdf)",
+                    f"{what} of <{name}> is an unexpanded xacro expression; run xacro first "
+                    "(xacro in.urdf.xacro > out.urdf)",
                     source,
                 )
-        if el.text and _XACRO_SUBST.search(el.text):
-            raise URDFError(
-                f"the text of <{name}> holds an unexpanded xacro expression "
-                f"{_XACRO_SUBST.search(el.text).group(0)!r}; run xacro first",  # type: ignore[union-attr]
-                source,
-            )
 
 
 def _check_entities(text: str, source: str) -> list[str]:
@@ -310,7 +299,9 @@ def parse_xml(text: str, source: str) -> ET.Element:
         raise URDFError(f"malformed XML: {exc}", source) from exc
 
 
-def _strip_default_namespace(root: ET.Element) -> str | None:
+def strip_default_namespace(root: ET.Element) -> str | None:
+    """Remove the root's default XML namespace from the names of the tree, in place;
+    returns it (``None`` when there is none)."""
     ns, name = _local(root.tag)
     if ns is None:
         return None
@@ -331,9 +322,6 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     entities = _check_entities(body, source)
     root = parse_xml(body, source)
     _check_xacro(root, source)
-    # the parse above expanded the entities; Pinocchio's parser reads no DTD (it would drop
-    # an <inertial> whose values are entities): it is given the expanded document
-    changed = bool(_DOCTYPE.search(_prolog(body)))
     if entities:
         notes.append(
             "expanded the XML entities "
@@ -341,69 +329,48 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
             + " declared in the DOCTYPE: Pinocchio is given the expanded document, the one "
             "the checks read"
         )
-    ns = _strip_default_namespace(root)
+    ns = strip_default_namespace(root)
     if ns is not None:
-        changed = True
         notes.append(f"removed the default XML namespace {ns!r} from the element names")
     if root.tag != "robot":
         raise URDFError(f"root element is <{root.tag}>, expected <robot>", source)
-    links = {link.get("name") for link in root.findall("link")}
-    parents = [j.find("parent") for j in root.findall("joint")]
-    named = [p.get("link") for p in parents if p is not None]
-    if "world" in named and "world" not in links:
+    users = [j.get("name") for j in root.findall("joint/parent[@link='world']/..")]
+    if users and root.find("link[@name='world']") is None:
         root.insert(0, ET.Element("link", {"name": "world"}))
-        changed = True
-        users = [
-            j.get("name")
-            for j, p in zip(root.findall("joint"), parents, strict=True)
-            if p is not None and p.get("link") == "world"
-        ]
         notes.append(
             "the parent link 'world' of joint(s) "
             + ", ".join(repr(u) for u in users)
             + ' is not declared: added <link name="world"/>, the fixed world frame'
         )
-    changed = _name_materials(root, notes) or changed
-    changed = _open_limits(root, notes) or changed
-    xml = ET.tostring(root, encoding="unicode") if changed else body
-    return root, xml, notes
+    _name_materials(root, notes)
+    _open_limits(root, notes)
+    # each change has its note; the parse expanded the entities, and Pinocchio's parser reads
+    # no DTD (it would drop an <inertial> whose values are entities): it gets that document
+    changed = notes or _DOCTYPE.search(_prolog(body))
+    return root, ET.tostring(root, encoding="unicode") if changed else body, notes
 
 
-def _name_materials(root: ET.Element, notes: list[str]) -> bool:
+def _name_materials(root: ET.Element, notes: list[str]) -> None:
     """Give every ``<material>`` without a ``name`` attribute an internal one, in place; a
-    note names the links. True when a name was given. An empty name (SolidWorks'
+    note names the links. An empty name (SolidWorks'
     ``name=""``) is left as it is: urdfdom takes it, colour and all."""
     taken = {m.get("name") for m in root.iter("material")}
-    count = given = 0
-    where: list[str] = []
-    for owner in [root, *root.findall("link")]:
-        materials = (
-            owner.findall("material")
-            if owner is root
-            else [m for v in owner.findall("visual") for m in v.findall("material")]
+    free = (n for k in itertools.count() if (n := f"{UNNAMED_MATERIAL_PREFIX}{k}") not in taken)
+    owned = [("the robot", m) for m in root.findall("material")] + [
+        (f"link {link.get('name', '?')!r}", m)
+        for link in root.findall("link")
+        for m in link.findall("visual/material")
+    ]
+    unnamed = [(label, m) for label, m in owned if m.get("name") is None]
+    for _, mat in unnamed:
+        mat.set("name", next(free))
+    where = ", ".join(dict.fromkeys(label for label, _ in unnamed))
+    if unnamed:
+        notes.append(
+            f"{len(unnamed)} <material> element(s) without a name (in {where}) accepted: given "
+            f"internal names {UNNAMED_MATERIAL_PREFIX}N (colours kept); a material plays no "
+            "part in the dynamics"
         )
-        for mat in materials:
-            if mat.get("name") is not None:
-                continue
-            name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
-            while name in taken:
-                count += 1
-                name = f"{UNNAMED_MATERIAL_PREFIX}{count}"
-            mat.set("name", name)
-            taken.add(name)
-            count += 1
-            given += 1
-            label = "the robot" if owner is root else f"link {owner.get('name', '?')!r}"
-            if label not in where:
-                where.append(label)
-    if not where:
-        return False
-    notes.append(
-        f"{given} <material> element(s) without a name (in " + ", ".join(where) + ") accepted: "
-        f"given internal names {UNNAMED_MATERIAL_PREFIX}N (colours kept); a material plays "
-        "no part in the dynamics"
-    )
-    return True
 
 
 def declared_limit(raw: str | None, key: str) -> float | None:
@@ -411,23 +378,18 @@ def declared_limit(raw: str | None, key: str) -> float | None:
     absent, not a number (validation reports those), NaN, or an ``effort`` or ``velocity``
     that is negative or zero (placeholders for "no limit": CAD exporters write 0 where the
     user set nothing, and no actuator or joint has a bound of 0)."""
-    if raw is None:
-        return None
     try:
-        val = float(raw)
-    except ValueError:
+        val = float(raw)  # type: ignore[arg-type]
+    except (TypeError, ValueError):  # absent, not a number
         return None
-    if math.isnan(val) or (key in ("effort", "velocity") and val <= 0.0):
-        return None
-    return val
+    return None if math.isnan(val) or (key in ("effort", "velocity") and val <= 0.0) else val
 
 
-def _open_limits(root: ET.Element, notes: list[str]) -> bool:
+def _open_limits(root: ET.Element, notes: list[str]) -> None:
     """A prismatic or revolute joint without ``<limit>`` gets one of :data:`NO_LIMIT_TEXT`
     on every side (unbounded); a negative effort or velocity is replaced by
-    :data:`NO_LIMIT_TEXT` (undeclared). In place, a note each; True when anything changed."""
+    :data:`NO_LIMIT_TEXT` (undeclared). In place, a note each."""
     unbounded: list[str] = []
-    changed = False
     for joint in root.findall("joint"):
         jname = joint.get("name", "?")
         limit = joint.find("limit")
@@ -439,15 +401,12 @@ def _open_limits(root: ET.Element, notes: list[str]) -> bool:
             continue
         for key in ("effort", "velocity"):
             raw = limit.get(key)
-            if raw is None or declared_limit(raw, key) is not None:
+            try:  # a zero is undeclared too, without a note; not a number: validation names it
+                negative = float(raw) < 0.0  # type: ignore[arg-type]
+            except (TypeError, ValueError):
                 continue
-            try:
-                negative = float(raw) < 0.0  # a zero is undeclared too, without a note
-            except ValueError:
-                continue  # not a number: validation names it
             if negative:
                 limit.set(key, NO_LIMIT_TEXT)
-                changed = True
                 notes.append(
                     f"joint {jname!r} declares a negative {key} limit {raw!r}: taken as "
                     f"undeclared (no {key} limit)"
@@ -457,7 +416,6 @@ def _open_limits(root: ET.Element, notes: list[str]) -> bool:
             "joint(s) " + ", ".join(unbounded) + " declare no <limit>: taken as unbounded "
             "(no position, effort or velocity limit)"
         )
-    return changed or bool(unbounded)
 
 
 # ---------------------------------------------------------------------------- numbers
@@ -498,7 +456,8 @@ def _origin(
 
 
 def rpy_matrix(rpy: FloatArray) -> FloatArray:
-    """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    """URDF rotation R = Rz(yaw) Ry(pitch) Rx(roll) of ``rpy`` = (roll, pitch, yaw) [rad]
+    (written out: the shipped models' files are generated with it, to the last bit)."""
     r, p, y = rpy
     cr, sr = math.cos(r), math.sin(r)
     cp, sp = math.cos(p), math.sin(p)
@@ -523,6 +482,17 @@ class Inertial:
     inertia: FloatArray
 
 
+#: Attributes of ``<inertia>`` and the entries (row, column) of the symmetric tensor they set.
+_TENSOR_ENTRIES = {
+    "ixx": (0, 0),
+    "ixy": (0, 1),
+    "ixz": (0, 2),
+    "iyy": (1, 1),
+    "iyz": (1, 2),
+    "izz": (2, 2),
+}
+
+
 def read_inertial(link: ET.Element, source: str) -> Inertial | None:
     """The link's inertial, each number checked finite (URDFError naming link and value)."""
     name = link.get("name", "?")
@@ -531,36 +501,22 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
         return None
     xyz, rpy = _origin(inertial.find("origin"), f"link {name!r} inertial", source, link=name)
     mass_el = inertial.find("mass")
-    mass = 0.0
-    if mass_el is not None:
-        raw = mass_el.get("value", "0")
-        mass = _float(raw, f"link {name!r} has a non-numeric mass {raw!r}", source, link=name)
-        if not math.isfinite(mass) or mass < 0.0:
-            raise URDFError(
-                f"link {name!r} has mass {mass}: a mass must be finite and >= 0",
-                source,
-                link=name,
-            )
+    raw = mass_el.get("value", "0") if mass_el is not None else "0"
+    mass = _float(raw, f"link {name!r} has a non-numeric mass {raw!r}", source, link=name)
+    if not math.isfinite(mass) or mass < 0.0:
+        why = f"link {name!r} has mass {mass}: a mass must be finite and >= 0"
+        raise URDFError(why, source, link=name)
     tensor = np.zeros((3, 3))
     inertia = inertial.find("inertia")
-    if inertia is not None:
-        keys = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
-        vals = {}
-        for k in keys:
-            raw = inertia.get(k, "0")
-            what = f"link {name!r} has a non-numeric inertia {k}={raw!r}"
-            vals[k] = _float(raw, what, source, link=name)
-            if not math.isfinite(vals[k]):
-                raise URDFError(
-                    f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
-                )
-        tensor = np.array(
-            [
-                [vals["ixx"], vals["ixy"], vals["ixz"]],
-                [vals["ixy"], vals["iyy"], vals["iyz"]],
-                [vals["ixz"], vals["iyz"], vals["izz"]],
-            ]
-        )
+    given = inertia.attrib if inertia is not None else {}
+    for k, (i, j) in _TENSOR_ENTRIES.items():
+        raw = given.get(k, "0")
+        val = _float(raw, f"link {name!r} has a non-numeric inertia {k}={raw!r}", source, link=name)
+        if not math.isfinite(val):
+            raise URDFError(
+                f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
+            )
+        tensor[i, j] = tensor[j, i] = val
     return Inertial(mass, xyz, rpy_matrix(rpy), tensor)
 
 
@@ -568,8 +524,8 @@ def check_inertial(
     link: ET.Element,
     source: str,
     fixed: bool,
-    notes: list[str] | None = None,
-    inertia_check: str = "error",
+    notes: list[str],
+    inertia_check: str,
 ) -> Inertial | None:
     """Physical validation of a link's inertial (module docstring, step 3).
 
@@ -588,28 +544,24 @@ def check_inertial(
     if inl is None:
         return None
     tensor = inl.inertia
-    diag = np.diag(tensor)
-    problem: str | None = None
-    if np.min(diag) < 0.0 and not fixed:
-        problem = (
-            f"link {name!r} has a negative principal moment (ixx, iyy, izz = "
-            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): not physical"
+    moments = "(ixx, iyy, izz = {:.6g}, {:.6g}, {:.6g})".format(*np.diag(tensor))
+    if np.min(np.diag(tensor)) < 0.0 and not fixed:
+        problem: str | None = (
+            f"link {name!r} has a negative principal moment {moments}: not physical"
         )
     elif not np.any(tensor) or (inl.mass == 0.0 and fixed):
         return inl
     elif inl.mass == 0.0:
         problem = (
-            f"link {name!r} has mass 0 but a nonzero inertia tensor (ixx, iyy, izz = "
-            f"{diag[0]:.6g}, {diag[1]:.6g}, {diag[2]:.6g}): a body that carries inertia needs "
-            "a positive mass"
+            f"link {name!r} has mass 0 but a nonzero inertia tensor {moments}: a body that "
+            "carries inertia needs a positive mass"
         )
     else:
         problem = _tensor_problem(name, tensor)
     if problem is None:
         return inl
     if fixed:
-        if notes is not None:
-            notes.append(f"{problem}; accepted because the link is fixed to its parent body")
+        notes.append(f"{problem}; accepted because the link is fixed to its parent body")
         return inl
     if inertia_check == "error":
         raise URDFError(
@@ -619,8 +571,7 @@ def check_inertial(
             source,
             link=name,
         )
-    if notes is not None:
-        notes.append(f"{problem}; loaded anyway (inertia_check={inertia_check!r})")
+    notes.append(f"{problem}; loaded anyway (inertia_check={inertia_check!r})")
     if inertia_check == "warn":
         warnings.warn(
             f"{problem}; loaded anyway because inertia_check='warn' ({source})",
@@ -663,16 +614,18 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
     raw = limit.get(key)
     if raw is None:
         return None
-    what = f"joint {jname!r} has a non-numeric limit {key}={raw!r}"
-    val = _float(raw, what, source, joint=jname)
+    val = _float(raw, f"joint {jname!r} has a non-numeric limit {key}={raw!r}", source, joint=jname)
     if math.isnan(val):
         raise URDFError(f"joint {jname!r} has limit {key}={raw!r} (NaN)", source, joint=jname)
     return val
 
 
-def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
-    """Finite origin, finite nonzero axis, numeric limits with lower <= upper."""
-    _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
+def check_joint_numbers(
+    joint: ET.Element, jname: str, source: str
+) -> tuple[FloatArray, FloatArray]:
+    """Finite origin, finite nonzero axis, numeric limits with lower <= upper; returns the
+    origin (xyz [m], rpy [rad])."""
+    origin = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
     axis_el = joint.find("axis")
     if axis_el is not None and joint.get("type") != "fixed":
         axis = _numbers(
@@ -684,11 +637,8 @@ def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
             )
     limit = joint.find("limit")
     if limit is None:
-        return
-    vals = {
-        k: _limit_value(limit, k, jname, source) for k in ("lower", "upper", "effort", "velocity")
-    }
-    lo, hi = vals["lower"], vals["upper"]
+        return origin
+    lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
     if lo is not None and hi is not None and lo > hi:
         raise URDFError(
             f"joint {jname!r} has limits lower={limit.get('lower')} > upper="
@@ -696,22 +646,24 @@ def check_joint_numbers(joint: ET.Element, jname: str, source: str) -> None:
             source,
             joint=jname,
         )
+    return origin
 
 
-def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, str, str, str]:
+def _check_joint(
+    joint: ET.Element, links: set[str], source: str
+) -> tuple[str, str, str, str, tuple[FloatArray, FloatArray]]:
+    """(name, type, parent link, child link, origin (xyz, rpy)) of a checked joint."""
     jname = joint.get("name")
     if not jname:
         raise URDFError("a <joint> has no name attribute", source)
     jtype = joint.get("type", "")
-    parent = joint.find("parent")
-    child = joint.find("child")
-    plink = parent.get("link") if parent is not None else None
-    clink = child.get("link") if child is not None else None
-    if plink is None:
-        raise URDFError(f"joint {jname!r} has no <parent link=...>", source, joint=jname)
-    if clink is None:
-        raise URDFError(f"joint {jname!r} has no <child link=...>", source, joint=jname)
-    for role, lname in (("parent", plink), ("child", clink)):
+    ends: list[str] = []
+    for role in ("parent", "child"):
+        end = joint.find(role)
+        lname = end.get("link") if end is not None else None
+        if lname is None:
+            raise URDFError(f"joint {jname!r} has no <{role} link=...>", source, joint=jname)
+        ends.append(lname)
         if lname not in links:
             raise URDFError(
                 f"joint {jname!r} names {role} link {lname!r}, which does not exist",
@@ -719,6 +671,7 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
                 joint=jname,
                 link=lname,
             )
+    plink, clink = ends
     if jtype in _OUTSIDE_TYPES:
         raise URDFError(
             f"joint {jname!r} is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC "
@@ -740,8 +693,7 @@ def _check_joint(joint: ET.Element, links: set[str], source: str) -> tuple[str, 
             source,
             joint=jname,
         )
-    check_joint_numbers(joint, jname, source)
-    return jname, jtype, plink, clink
+    return jname, jtype, plink, clink, check_joint_numbers(joint, jname, source)
 
 
 def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo:
@@ -759,29 +711,21 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         raise URDFError("the URDF has no <link>", source)
     types: dict[str, str] = {}
     parents: dict[str, str] = {}
-    children: dict[str, str] = {}
     origins: dict[str, tuple[FloatArray, FloatArray]] = {}
+    moved: set[str] = set()  # links moved by their own joint
     for joint in root.findall("joint"):
-        jname, jtype, plink, clink = _check_joint(joint, set(links), source)
-        types[jname], parents[jname], children[jname] = jtype, plink, clink
-        origins[jname] = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
-    moved = {c for j, c in children.items() if types[j] != "fixed"}
+        jname, types[jname], parents[jname], clink, origins[jname] = _check_joint(
+            joint, set(links), source
+        )
+        if types[jname] != "fixed":
+            moved.add(clink)
     inertials = {
         lname: check_inertial(link, source, lname not in moved, notes, inertia_check)
         for lname, link in links.items()
     }
-    trans = [j.get("name", "") for j in root.findall("transmission/joint") if j.get("name")]
-    return UrdfInfo(
-        root.get("name", "robot"),
-        types,
-        parents,
-        children,
-        tuple(trans),
-        xml,
-        tuple(notes),
-        inertials,
-        origins,
-    )
+    trans = tuple(j.get("name", "") for j in root.findall("transmission/joint") if j.get("name"))
+    name = root.get("name", "robot")
+    return UrdfInfo(name, types, parents, trans, xml, tuple(notes), inertials, origins)
 
 
 # ---------------------------------------------------------------------------- Pinocchio
@@ -811,21 +755,13 @@ def captured_stderr() -> Iterator[list[str]]:
 
 def pinocchio_messages(text: str) -> list[str]:
     """urdfdom's 'Error: ...' / 'Warning: ...' lines, without the source locations."""
-    msgs = []
-    for line in text.splitlines():
-        line = line.strip()
-        if not line or line.startswith("at line"):
-            continue
-        line = re.sub(r"^(Error|Warning|Info|Debug):\s*", "", line)
-        if line and line not in msgs:
-            msgs.append(line)
-    return msgs
+    lines = [line.strip() for line in text.splitlines()]
+    msgs = [re.sub(r"^(Error|Warning|Info|Debug):\s*", "", x) for x in lines if x[:7] != "at line"]
+    return list(dict.fromkeys(m for m in msgs if m))
 
 
 def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
     """``pin.buildModelFromXML`` with urdfdom's messages captured: (model, messages)."""
-    import pinocchio as pin
-
     error: Exception | None = None
     with captured_stderr() as cap:
         try:
@@ -859,8 +795,6 @@ def check_model_inertias(
     Pinocchio read another robot (an ``<inertial>`` it could not parse and dropped): an
     error naming the joint, the masses and urdfdom's messages, never a silent other robot.
     """
-    import pinocchio as pin
-
     expected = [pin.Inertia.Zero() for _ in range(model.njoints)]
     links: dict[int, list[str]] = {j: [] for j in range(model.njoints)}
     for lname, inl in inertials.items():
@@ -879,9 +813,7 @@ def check_model_inertias(
         expected[frame.parentJoint] = expected[frame.parentJoint] + frame.placement.act(body)
         links[frame.parentJoint].append(lname)
     scale = max(
-        [float(np.max(np.abs(i.matrix()))) for i in expected]
-        + [float(np.max(np.abs(i.matrix()))) for i in model.inertias]
-        + [1e-300]
+        [1e-300] + [float(np.max(np.abs(i.matrix()))) for i in (*expected, *model.inertias)]
     )
     for j in range(model.njoints):
         got, want = model.inertias[j], expected[j]
@@ -908,13 +840,8 @@ def check_model_joints(
     it: on the body its parent link belongs to, at that link's frame composed with the
     joint's ``<origin>`` (to :data:`SAME_INERTIA_RTOL` of the largest translation, 1 m at
     least, and of 1 in the rotation)."""
-    import pinocchio as pin
-
     moving = [j for j, t in info.joint_types.items() if t != "fixed"]
-    if not moving:
-        return
-    lengths = [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()]
-    scale = max([1.0, *lengths])
+    scale = max([1.0] + [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()])
     said = "; ".join(messages) if messages else "no message"
     for jname in moving:
         plink = info.joint_parent[jname]
@@ -969,43 +896,19 @@ def primitive_shape(mass: float, inertia: FloatArray) -> tuple[str, FloatArray, 
     return "box", sides, R
 
 
-def _resolve_mesh(filename: str, dirs: Sequence[str]) -> str | None:
-    roots = list(dirs) + [p for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p]
-    if filename.startswith("package://"):
-        rel = filename[len("package://") :]
-        cands = [os.path.join(d, rel) for d in roots]
-    elif filename.startswith("file://"):
-        cands = [filename[len("file://") :]]
-    elif os.path.isabs(filename):
-        cands = [filename]
-    else:
-        cands = [os.path.join(d, filename) for d in roots]
-    return next((c for c in cands if os.path.isfile(c)), None)
-
-
-def _matrix_rpy(R: FloatArray) -> FloatArray:
-    import pinocchio as pin
-
-    return np.asarray(pin.rpy.matrixToRpy(R), dtype=float)
-
-
 def primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Element]:
     """(origin, geometry) elements of the primitive standing for a link's inertial."""
-    if inl is None:
-        kind, sizes, R, com, Rin = "sphere", np.array([0.01]), np.eye(3), np.zeros(3), np.eye(3)
-    else:
-        kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
-        com, Rin = inl.com, inl.rotation
+    if inl is None:  # drawn as no mass
+        inl = Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
+    kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
 
     def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly
         return " ".join(repr(float(x)) for x in values)
 
-    origin = ET.Element("origin", {"xyz": text(com), "rpy": text(_matrix_rpy(Rin @ R))})
+    rpy = pin.rpy.matrixToRpy(inl.rotation @ R)
+    origin = ET.Element("origin", {"xyz": text(inl.com), "rpy": text(rpy)})
     geometry = ET.Element("geometry")
-    if kind == "box":
-        ET.SubElement(geometry, "box", {"size": text(sizes)})
-    else:
-        ET.SubElement(geometry, "sphere", {"radius": repr(float(sizes[0]))})
+    ET.SubElement(geometry, kind, {"size" if kind == "box" else "radius": text(sizes)})
     return origin, geometry
 
 
@@ -1031,57 +934,21 @@ def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source:
     origin, new_geom = primitive_geometry_element(inl)
     for old in visual.findall("origin") + [geom]:
         visual.remove(old)
-    visual.insert(0, new_geom)
-    visual.insert(0, origin)
-
-
-def visual_xml(xml: str, dirs: Sequence[str], source: str, replace_all: bool = False) -> str:
-    """The URDF text with every visual mesh that cannot be found (every mesh when
-    ``replace_all``) replaced by a primitive from the link's inertial, with a
-    :class:`MeshNotFoundWarning` naming the files."""
-    root = ET.fromstring(xml)
-    replaced: list[tuple[str, str]] = []
-    for link, visual, geom, mesh in visual_meshes(root):
-        filename = mesh.get("filename", "")
-        if not replace_all and _resolve_mesh(filename, dirs) is not None:
-            continue
-        to_primitive(link, visual, geom, source)
-        replaced.append((link.get("name", "?"), filename))
-    if not replaced:
-        return xml
-    what = "could not be loaded" if replace_all else "not found"
-    files = ", ".join(f"{f!r} (link {lk!r})" for lk, f in replaced)
-    searched = ", ".join(dirs) if dirs else "no package directories"
-    warnings.warn(
-        f"{len(replaced)} visual mesh(es) {what}: {files}; searched {searched}; drawn as "
-        "boxes (or spheres) with the links' inertias instead. Pass package_dirs=[...] to "
-        f"Robot.from_urdf to find them ({source})",
-        MeshNotFoundWarning,
-        stacklevel=4,
-    )
-    return ET.tostring(root, encoding="unicode")
+    visual[0:0] = [origin, new_geom]
 
 
 def primitive_geometry(model: pin.Model) -> pin.GeometryModel:
     """A visual ``pin.GeometryModel`` of one primitive per body, from ``model.inertias``."""
-    import coal
-    import pinocchio as pin
-
     gmodel = pin.GeometryModel()
+    frames = enumerate(model.frames)  # the first frame of each joint (none: the universe's)
+    first = {f.parentJoint: k for k, f in reversed(list(frames)) if f.type == pin.FrameType.JOINT}
     for jid in range(1, model.njoints):
         inertia = model.inertias[jid]
         kind, sizes, R = primitive_shape(float(inertia.mass), np.array(inertia.inertia))
         shape = coal.Box(*sizes) if kind == "box" else coal.Sphere(float(sizes[0]))
         placement = pin.SE3(R, np.array(inertia.lever))
-        frame = next(
-            (
-                k
-                for k, f in enumerate(model.frames)
-                if f.parentJoint == jid and f.type == pin.FrameType.JOINT
-            ),
-            0,
-        )
-        obj = pin.GeometryObject(f"{model.names[jid]}_primitive", jid, frame, placement, shape)
+        name = f"{model.names[jid]}_primitive"
+        obj = pin.GeometryObject(name, jid, first.get(jid, 0), placement, shape)
         obj.meshColor = np.array([0.6, 0.6, 0.65, 1.0])
         gmodel.addGeometryObject(obj)
     return gmodel
