@@ -43,6 +43,7 @@ from ._mapped import calls as _calls
 from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
 from .errors import PidPbcError
+from .gains import det_floor
 from .robot import symmetrize_upper
 
 if TYPE_CHECKING:
@@ -215,7 +216,7 @@ class SignalBatch:
             return tau
         out = self._kernel(True, at_law=True)
         tau = out[0].copy()
-        floor = law.SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
+        floor = det_floor(ctrl.gains.ke, m)  # that of PIDPBC.check_det
         tau[~(np.abs(out[1]) > floor)] = np.nan  # also catches NaN
         return tau
 

@@ -50,13 +50,17 @@ start can be missed (more ``starts`` narrow the grid).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._lazy import LazyModule
 from .robot import SCALE_FLOOR, Robot
+
+#: scipy.optimize costs about 0.5 s to import: loaded on the first root find only, so that
+#: building a controller at a given q* does not pay for it
+optimize = LazyModule("scipy.optimize")
 
 #: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. (25)
 #: [nabvu1]).
@@ -103,13 +107,7 @@ _PENDULUM_WORDS = {
     "degenerate": "singular Hessian",
     "flat": "V_u constant",
 }
-_OTHER_WORDS = {
-    "minimum": "stable",
-    "maximum": "unstable",
-    "saddle": "unstable",
-    "degenerate": "singular Hessian",
-    "flat": "V_u constant",
-}
+_OTHER_WORDS = {**_PENDULUM_WORDS, "minimum": "stable", "maximum": "unstable"}
 
 
 @dataclass(frozen=True)
@@ -224,31 +222,27 @@ class _Problem:
 
     def solve(self, x0: FloatArray, tol_abs: float, xtol: float) -> FloatArray | None:
         """A root from x0 (hybr, else Levenberg-Marquardt then hybr), or None."""
-        # scipy.optimize costs about 0.5 s to import: loaded on the first root find only, so
-        # that building a controller at a given q* does not pay for it
-        from scipy.optimize import least_squares, root
-
-        x = self._hybr(root, x0, xtol)
+        x = self._hybr(x0, xtol)
         if x is not None and self.residual(x) <= tol_abs:
             return x
         try:
-            ls = least_squares(
+            ls = optimize.least_squares(
                 self.fun, x0, jac=self.jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
             )
         # a ValueError also stands for a step to a non-finite q (ConfigurationError)
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
-        if not np.all(np.isfinite(ls.x)):
+        x_ls = np.asarray(ls.x, dtype=float)
+        if not np.all(np.isfinite(x_ls)):
             return None
-        x = self._hybr(root, np.asarray(ls.x, dtype=float), xtol)
-        if x is not None and self.residual(x) <= tol_abs:
-            return x
-        x = np.asarray(ls.x, dtype=float)
-        return x if self.residual(x) <= tol_abs else None
+        for x in (self._hybr(x_ls, xtol), x_ls):
+            if x is not None and self.residual(x) <= tol_abs:
+                return x
+        return None
 
-    def _hybr(self, root: Callable[..., Any], x0: FloatArray, xtol: float) -> FloatArray | None:
+    def _hybr(self, x0: FloatArray, xtol: float) -> FloatArray | None:
         try:
-            sol = root(self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol})
+            sol = optimize.root(self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol})
         # a ValueError also stands for a step to a non-finite q (ConfigurationError)
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None

@@ -455,7 +455,7 @@ class PIDPBC(EngineAdapter):
         for mat in (self.KP, self.KI, self.KD):
             mat.setflags(write=False)
         self._zero_n = np.zeros(n)
-        self._det_floor = SINGULAR_GAIN_TOLERANCE * abs(gains.ke) ** m
+        self._det_floor = gain_checks.det_floor(gains.ke, m)
         self._P = law.pack(
             s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self._det_floor,
             self.filter_a, self.KP, self.KI, self.KD, robot.velocity_index,

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import validation
 from ._pidpbc_like import GainsLike, PidPbcLike
-from .errors import ConfigurationError, GainError, GainWarning, PidPbcError
+from .errors import GainError, GainWarning, PidPbcError
 from .law import SINGULAR_GAIN_TOLERANCE
 from .protocols import DomainLike, FloatArray, SeedLike
 from .reports import AssumptionResult, CheckReport
@@ -40,6 +40,7 @@ __all__ = [
     "VD_RTOL",
     "GainReport",
     "check_gains",
+    "det_floor",
     "require_well_posed",
     "warn_if_not_stabilising",
 ]
@@ -116,6 +117,13 @@ def check_gains(
     )
 
 
+def det_floor(ke: float, m: int) -> float:
+    """:math:`|\\det K|` at or under which the exact-derivative law counts as singular (A5
+    fails at that state, eq. (15) [bark0]): :data:`~pidpbc_pin.law.SINGULAR_GAIN_TOLERANCE`
+    :math:`|k_e|^m`."""
+    return SINGULAR_GAIN_TOLERANCE * abs(ke) ** m
+
+
 def require_well_posed(ctrl: PidPbcLike) -> None:
     """Step 4 of the construction of :class:`~pidpbc_pin.PIDPBC`: K(q_u*) invertible (A5 at
     the equilibrium, |det K| above :data:`~pidpbc_pin.law.SINGULAR_GAIN_TOLERANCE` |k_e|^m)
@@ -123,7 +131,7 @@ def require_well_posed(ctrl: PidPbcLike) -> None:
     if ctrl.derivative != "exact":
         return
     detK = ctrl.det_gain(ctrl.q_star)
-    if abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** ctrl.robot.m:
+    if abs(detK) <= det_floor(ctrl.gains.ke, ctrl.robot.m):
         raise GainError(
             f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
             "equilibrium (A5 fails); change ke, ka, ku or KD"
@@ -148,10 +156,10 @@ def warn_if_not_stabilising(ctrl: PidPbcLike) -> None:
         margin = abs(ctrl.det_gain(ctrl.q_star)) / abs(ctrl.gains.ke) ** ctrl.robot.m
         if not margin > A5_MARGIN:
             reasons.append(("A5", f"|det K(q_u*)|/|ke|^m = {margin:.3g} <= {A5_MARGIN:g}"))
-    w_md, md_ratio = _spectrum(ctrl.desired_inertia(ctrl.q_star))
+    w_md, md_ratio = spectrum(ctrl.desired_inertia(ctrl.q_star))
     if not md_ratio > 0:
         reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
-    w_h, h_ratio = _spectrum(_vd_hessian(ctrl))
+    w_h, h_ratio = spectrum(_vd_hessian(ctrl))
     if not h_ratio > HESSIAN_RTOL:
         why = f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an isolated"
         reasons.append(("A7", why + " minimum of V_d"))
@@ -196,17 +204,10 @@ def _a5(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
 def _filter(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     """The fast mode of the approximate differentiator decays: with e = y_d - z2,
     de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms)."""
-    g, m = ctrl.gains, ctrl.robot.m
+    g, eye = ctrl.gains, np.eye(ctrl.robot.m)
     a, b = ctrl.filter_a, ctrl.filter_b
-    eye = np.eye(m)
-    lam = np.array(
-        [
-            np.linalg.eigvals(
-                b * eye + (a / g.ke) * (ctrl.nonlinear_gain(q) - g.ke * eye)
-            ).real.min()
-            for q in qs
-        ]
-    )
+    K = np.array([ctrl.nonlinear_gain(q) for q in qs])
+    lam = np.linalg.eigvals(b * eye + (a / g.ke) * (K - g.ke * eye)).real.min(axis=1)
     margin = float(lam.min() / b)
     return AssumptionResult(
         "filter",
@@ -222,28 +223,37 @@ def _filter(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     )
 
 
-def _spectrum(mat: FloatArray) -> tuple[FloatArray, float]:
+def spectrum(mat: FloatArray) -> tuple[FloatArray, float]:
     """Eigenvalues of a symmetric matrix, ascending, and the smallest over the largest modulus
     (at least :data:`~pidpbc_pin.robot.SCALE_FLOOR`)."""
     w = np.linalg.eigvalsh(mat).astype(float)
     return w, float(w[0] / max(abs(w[-1]), SCALE_FLOOR))
 
 
-def _vd_hessian(ctrl: PidPbcLike) -> FloatArray:
-    """Hessian of V_d at q*: k_e k_u grad^2 V_u(q_u*) (+) 0 + J^T K_I J with J = Gamma(q_u*)."""
-    robot, g, s = ctrl.robot, ctrl.gains, ctrl.robot.s
-    J = g.output_matrix(robot.coupling_matrix(ctrl.q_star))
-    H = J.T @ ctrl.KI @ J
-    H[:s, :s] += g.ke * g.ku * robot.potential_hessian(ctrl.q_star)[:s, :s]
+def vd_hessian(g: GainsLike, KI: FloatArray, X: FloatArray, Hu: FloatArray) -> FloatArray:
+    """Hessian of V_d (eq. (34) [vdph]) at q*: :math:`k_e k_u \\nabla^2 V_u(q_u^\\star) \\oplus 0
+    + J^\\top K_I J` with :math:`J = \\Gamma(q_u^\\star)` of ``g.output_matrix(X)``, from
+    X = m_aa^-1 m_au(q_u*) (m, s) and Hu = Hess V_u(q_u*) (s, s)."""
+    s = Hu.shape[0]
+    J = g.output_matrix(X)
+    H = J.T @ KI @ J
+    H[:s, :s] += g.ke * g.ku * Hu
     return H
+
+
+def _vd_hessian(ctrl: PidPbcLike) -> FloatArray:
+    """:func:`vd_hessian` of a controller."""
+    robot, q, s = ctrl.robot, ctrl.q_star, ctrl.robot.s
+    Hu = robot.potential_hessian(q)[:s, :s]
+    return vd_hessian(ctrl.gains, ctrl.KI, robot.coupling_matrix(q), Hu)
 
 
 def _a7(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     """A7: M_d(q_u) > 0 on the samples and V_d with an isolated minimum at q* (Hessian
     positive definite); V_d(q) < V_d(q*) on a sample makes the minimum only local."""
-    ratios_a = np.array([_spectrum(ctrl.desired_inertia(q))[1] for q in qs])
+    ratios_a = np.array([spectrum(ctrl.desired_inertia(q))[1] for q in qs])
     md_ok = bool(ratios_a.min() > 0)
-    wH, hess_ratio = _spectrum(_vd_hessian(ctrl))
+    wH, hess_ratio = spectrum(_vd_hessian(ctrl))
     hess_ok = bool(hess_ratio > HESSIAN_RTOL)
     Vd_star = ctrl.desired_potential(ctrl.q_star)
     Vd = np.array([ctrl.desired_potential(q) for q in qs])
@@ -305,14 +315,6 @@ class GainReport(CheckReport):
 
     controller: str
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not isinstance(self.controller, str):
-            raise ConfigurationError(
-                "GainReport(controller=...) must be a str, got "
-                f"{type(self.controller).__name__} {self.controller!r:.60}"
-            )
-
     @property
     def lyapunov_stable(self) -> bool:
         """A5 and A7 hold on the samples: Prop. 3 gives a stable equilibrium."""
@@ -334,7 +336,7 @@ class GainReport(CheckReport):
         return (
             "lyapunov_stable",
             ok,
-            (f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}."),
+            f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}.",
         )
 
     def _extra_dict(self) -> dict[str, object]:

@@ -25,7 +25,7 @@ the paper's order (and the joint springs, which Pinocchio does not know, are add
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -50,15 +50,6 @@ __all__ = [
     "linearize",
     "plant_derivatives",
 ]
-
-
-def _readonly(x: object, what: str = "array") -> np.ndarray:
-    try:
-        arr = np.array(x, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.60}") from exc
-    arr.setflags(write=False)
-    return arr
 
 
 @dataclass(frozen=True, repr=False)
@@ -95,63 +86,52 @@ class Linearization:
     description: str = ""
 
     def __post_init__(self) -> None:
-        for name in ("A", "B", "q_star", "tau_star", "x_star"):
-            object.__setattr__(self, name, _readonly(getattr(self, name), f"Linearization.{name}"))
-        if self.invariant is not None:
-            object.__setattr__(
-                self, "invariant", _readonly(self.invariant, "Linearization.invariant")
-            )
-        self._check_shapes()
-
-    def _check_shapes(self) -> None:
-        A, B = self.A, self.B
-        if A.ndim != 2 or A.shape[0] != A.shape[1] or A.shape[0] < 1:
-            raise ConfigurationError(f"Linearization.A must be square (N, N), got {A.shape}")
-        N = A.shape[0]
-        if B.ndim != 2 or B.shape[0] != N:
-            raise ConfigurationError(f"Linearization.B must be (N = {N}, m), got {B.shape}")
-        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
-            raise ConfigurationError("Linearization.A and B must be finite")
-        for name in ("state_names", "input_names"):
-            val = getattr(self, name)
-            if not isinstance(val, (tuple, list)) or not all(isinstance(x, str) for x in val):
+        invariant = () if self.invariant is None else ("invariant",)
+        for name in ("A", "B", "q_star", "tau_star", "x_star", *invariant):
+            try:
+                arr = np.array(getattr(self, name), dtype=float)
+            except (TypeError, ValueError, OverflowError) as exc:
                 raise ConfigurationError(
-                    f"Linearization.{name} must be a tuple of str, got {val!r:.60}"
-                )
-        if len(self.state_names) != N or len(self.input_names) != B.shape[1]:
-            raise ConfigurationError(
-                f"Linearization needs {N} state names and {B.shape[1]} input names, got "
-                f"{len(self.state_names)} and {len(self.input_names)}"
-            )
-        if self.x_star.shape != (N,) or self.q_star.ndim != 1 or self.tau_star.ndim != 1:
-            raise ConfigurationError(
-                f"Linearization.x_star must be ({N},) and q_star, tau_star vectors; got "
-                f"{self.x_star.shape}, {self.q_star.shape}, {self.tau_star.shape}"
-            )
-        if self.invariant is not None and (
-            self.invariant.ndim != 2 or self.invariant.shape[1] != N
+                    f"Linearization.{name} must be an array of numbers, got "
+                    f"{getattr(self, name)!r:.60}"
+                ) from exc
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
+        labels = (self.state_names, self.input_names)
+        if not all(
+            isinstance(x, (tuple, list)) and all(isinstance(y, str) for y in x) for x in labels
         ):
             raise ConfigurationError(
-                f"Linearization.invariant must be (m, {N}), got {self.invariant.shape}"
-            )
-        idx = self.invariant_states
-        m_inv = 0 if self.invariant is None else self.invariant.shape[0]
-        if (
-            not isinstance(idx, (tuple, list))
-            or len(idx) != m_inv
-            or not all(
-                isinstance(i, (int, np.integer)) and not isinstance(i, bool) and 0 <= i < N
-                for i in idx
-            )
-        ):
-            raise ConfigurationError(
-                f"Linearization.invariant_states must be {m_inv} state indices in [0, {N}), "
-                f"got {idx!r:.60}"
+                f"Linearization.state_names and input_names must be tuples of str, got "
+                f"{self.state_names!r:.60} and {self.input_names!r:.60}"
             )
         if not isinstance(self.description, str):
             raise ConfigurationError(
                 f"Linearization.description must be a str, got {self.description!r:.60}"
             )
+        N, m, idx = len(self.state_names), len(self.input_names), self.invariant_states
+        if not (
+            isinstance(idx, (tuple, list))
+            and (self.invariant is not None or not idx)
+            and all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in idx)
+            and all(0 <= i < N for i in idx)
+        ):
+            raise ConfigurationError(
+                f"Linearization.invariant_states must be state indices in [0, {N}), one per "
+                f"row of invariant, got {idx!r:.60}"
+            )
+        want = {"A": (N, N), "B": (N, m), "x_star": (N,)}
+        if self.invariant is not None:
+            want["invariant"] = (len(idx), N)
+        got = {name: getattr(self, name).shape for name in want}
+        if N < 1 or got != want or self.q_star.ndim != 1 or self.tau_star.ndim != 1:
+            raise ConfigurationError(
+                f"Linearization with {N} state names and {m} input names needs the shapes "
+                f"{want} and vectors q_star, tau_star; got {got}, {self.q_star.shape}, "
+                f"{self.tau_star.shape}"
+            )
+        if not (np.all(np.isfinite(self.A)) and np.all(np.isfinite(self.B))):
+            raise ConfigurationError("Linearization.A and B must be finite")
 
     @property
     def n_states(self) -> int:
@@ -181,17 +161,15 @@ class Linearization:
         r = np.array([i for i in range(self.n_states) if i not in set(self.invariant_states)])
         Lr = np.linalg.solve(L[:, z], L[:, r])
         A = self.A[np.ix_(r, r)] - self.A[np.ix_(r, z)] @ Lr
-        return Linearization(
-            A,
-            self.B[r],
-            tuple(self.state_names[i] for i in r),
-            self.input_names,
-            self.q_star,
-            self.tau_star,
-            self.x_star[r],
-            None,
-            (),
-            f"{self.description}, on the invariant level set (static form)",
+        return replace(
+            self,
+            A=A,
+            B=self.B[r],
+            state_names=tuple(self.state_names[i] for i in r),
+            x_star=self.x_star[r],
+            invariant=None,
+            invariant_states=(),
+            description=f"{self.description}, on the invariant level set (static form)",
         )
 
     def poles(self) -> np.ndarray:
@@ -341,56 +319,8 @@ def _plant_linearization(robot: Robot, q: np.ndarray, tau_eq: np.ndarray) -> Lin
         q,
         tau_eq,
         np.concatenate([q, np.zeros(n)]),
-        None,
-        (),
-        f"plant {robot.name!r} at q* = {np.array2string(q, precision=4)}",
+        description=f"plant {robot.name!r} at q* = {np.array2string(q, precision=4)}",
     )
-
-
-def _torque_jacobian(
-    ctrl: PidPbcLike,
-    Aqq: np.ndarray,
-    Aqv: np.ndarray,
-    Ba: np.ndarray,
-    Gam: np.ndarray,
-    Ha: np.ndarray,
-) -> list[np.ndarray]:
-    """[d tau/dq, d tau/dqdot, d tau/dz1(, d tau/dz2)] of the PID-PBC at the equilibrium.
-
-    See :func:`closed_loop_linearization` for the derivation.
-    """
-    g = ctrl.gains
-    c = 1.0 if ctrl.cancel_potential else 0.0
-    if ctrl.derivative == "exact":
-        Kstar = ctrl.nonlinear_gain(ctrl.q_star)  # K(q_u*) of eq. (15) [bark0]
-        du_dq = -np.linalg.solve(Kstar, ctrl.KD @ Gam @ (Aqq + c * Ba @ Ha))
-        du_dv = -np.linalg.solve(Kstar, ctrl.KP @ Gam + ctrl.KD @ Gam @ Aqv)
-        du_dz1 = -np.linalg.solve(Kstar, ctrl.KI)
-        return [du_dq + c * Ha, du_dv, du_dz1]
-    a = ctrl.filter_a
-    du_dv = -((ctrl.KP + a * ctrl.KD) @ Gam) / g.ke
-    return [c * Ha, du_dv, -ctrl.KI / g.ke, a * ctrl.KD / g.ke]
-
-
-def _closed_loop_matrix(
-    ctrl: PidPbcLike,
-    plant_A: np.ndarray,
-    Ba: np.ndarray,
-    Gam: np.ndarray,
-    dtau: list[np.ndarray],
-    N: int,
-) -> np.ndarray:
-    """A of the closed loop (q, qdot, z1[, z2]) from the plant's A and d tau/dx."""
-    n, m = ctrl.robot.n, ctrl.robot.m
-    A = np.zeros((N, N))
-    A[: 2 * n, : 2 * n] = plant_A
-    A[n : 2 * n] += Ba @ np.hstack(dtau)
-    A[2 * n : 2 * n + m, n : 2 * n] = Gam  # dz1/dt = y_d
-    if ctrl.derivative == "filtered":
-        b = ctrl.filter_b
-        A[2 * n + m :, n : 2 * n] = b * Gam  # dz2/dt = b (y_d - z2)
-        A[2 * n + m :, 2 * n + m :] = -b * np.eye(m)
-    return A
 
 
 def closed_loop_linearization(ctrl: PidPbcLike) -> Linearization:
@@ -442,29 +372,37 @@ def closed_loop_linearization(ctrl: PidPbcLike) -> Linearization:
     eq. (26) [z10] removes; ``poles()`` are those on its level set. B is the input of a torque
     disturbance at the actuators (which the controller does not measure).
     """
-    robot = ctrl.robot
+    robot, g = ctrl.robot, ctrl.gains
     n, s, m = robot.n, robot.s, robot.m
     # q* was checked by the controller (eq. (25) [nabvu1]); tau* = grad V_a(q*) holds it at rest
     q_star = np.array(ctrl.q_star, dtype=float)
     plant = _plant_linearization(robot, q_star, robot.potential_gradient(q_star)[s:])
-    Aqq, Aqv = plant.A[n:, :n], plant.A[n:, n:]
-    Ba = plant.B[n:]
-    g = ctrl.gains
-    X = robot.coupling_matrix(ctrl.q_star)
-    Gam = g.output_matrix(X)
-    Ha = robot.potential_hessian(ctrl.q_star)[s:, :]
-    dtau = _torque_jacobian(ctrl, Aqq, Aqv, Ba, Gam, Ha)
+    Aqq, Aqv, Ba = plant.A[n:, :n], plant.A[n:, n:], plant.B[n:]
+    Gam = g.output_matrix(robot.coupling_matrix(q_star))
+    Ha = robot.potential_hessian(q_star)[s:, :]
+    c = 1.0 if ctrl.cancel_potential else 0.0
     extra = ("z1",) if ctrl.derivative == "exact" else ("z1", "z2")
     N = 2 * n + m * len(extra)
-    A = _closed_loop_matrix(ctrl, plant.A, Ba, Gam, dtau, N)
+    A = np.zeros((N, N))
+    A[: 2 * n, : 2 * n] = plant.A
+    if ctrl.derivative == "exact":  # d tau/d(q, qdot, z1) = -K(q_u*)^-1 d F + (c H_a, 0, 0)
+        dF = [ctrl.KD @ Gam @ (Aqq + c * Ba @ Ha), ctrl.KP @ Gam + ctrl.KD @ Gam @ Aqv, ctrl.KI]
+        dtau = -np.linalg.solve(ctrl.nonlinear_gain(q_star), np.hstack(dF))
+        dtau[:, :n] += c * Ha
+    else:
+        a, b = ctrl.filter_a, ctrl.filter_b
+        dtau = np.hstack([c * Ha, -((ctrl.KP + a * ctrl.KD) @ Gam), -ctrl.KI, a * ctrl.KD])
+        dtau[:, n:] /= g.ke
+        A[2 * n + m :, n : 2 * n] = b * Gam  # dz2/dt = b (y_d - z2)
+        A[2 * n + m :, 2 * n + m :] = -b * np.eye(m)
+    A[n : 2 * n] += Ba @ dtau
+    A[2 * n : 2 * n + m, n : 2 * n] = Gam  # dz1/dt = y_d
     B = np.zeros((N, m))
     B[n : 2 * n] = Ba
     L = np.zeros((m, N))
     L[:, :n] = -Gam
     L[:, 2 * n : 2 * n + m] = np.eye(m)
-    x_star = np.concatenate(
-        [ctrl.q_star, np.zeros(n), ctrl.z1_equilibrium, np.zeros(N - 2 * n - m)]
-    )
+    x_star = np.concatenate([q_star, np.zeros(n), ctrl.z1_equilibrium, np.zeros(N - 2 * n - m)])
     variant = "with" if ctrl.cancel_potential else "without"
     return Linearization(
         A,

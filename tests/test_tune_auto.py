@@ -11,7 +11,8 @@ import pytest
 
 import pidpbc_pin as pp
 from pidpbc_pin import cli, validation
-from pidpbc_pin.analysis.region import _Bank, _first_crossing, _TorqueBank, _unit_directions
+from pidpbc_pin.analysis._box import first_crossing, unit_directions
+from pidpbc_pin.analysis.region import _Bank, _TorqueBank
 
 #: |q(T) - q*| after a run from the certified region [rad], [m].
 TOL_CONVERGED = 1e-3
@@ -120,7 +121,7 @@ def test_the_banked_torque_is_the_laws():
     crane = pp.load_model("overhead_crane")
     rng = np.random.default_rng(0)
     qs = rng.uniform(-0.5, 0.5, size=(12, 4))
-    ws = _unit_directions(rng, 12, 4)
+    ws = unit_directions(rng, 12, 4)
     bank = _Bank(crane, qs, np.zeros(4))
     g = pp.Gains(ke=1.0, ka=1.0, ku=2.0, KP=1.0, KI=2.0, KD=0.3)
     for cancel in (True, False):
@@ -133,7 +134,7 @@ def test_the_banked_torque_is_the_laws():
                 ray = c[k] + beta[k] * a + gamma[k] * a**2
                 assert np.abs(law - ray).max() <= TOL_TORQUE * (1.0 + np.abs(law).max())
         limit = np.full(2, 0.7 * np.abs(c).max())
-        alpha = _first_crossing(c, beta, gamma, limit)
+        alpha = first_crossing(c, beta, gamma, limit)
         for k in np.flatnonzero(np.isfinite(alpha) & (alpha > 0)):
             tau = ctrl.static_torque(qs[k], alpha[k] * ws[k])
             assert np.abs(tau).max() == pytest.approx(limit[0], rel=1e-9)

@@ -48,13 +48,24 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _progress, law, validation
+from .. import gains as gain_checks
 from ..controller import PIDPBC, Gains
-from ..errors import ConfigurationError, PidPbcError
+from ..errors import ConfigurationError
 from ..ida import IDAPBC
 from ..protocols import SeedLike
 from ..reports import Result, domain_text, evidence, evidence_text
 from ..robot import Robot
 from ..simulation import Controller
+from ._box import (
+    SEGMENT_POINTS,
+    Rays,
+    face_detail,
+    face_samples,
+    minimise,
+    ray_state,
+    refine_face,
+    unit_directions,
+)
 from ._types import Box, DomainLike, fields_of
 from .region_ida import ida_region
 
@@ -74,9 +85,6 @@ TorqueLimitsLike = str | float | ArrayLike | None
 
 #: Relative smallest eigenvalue of M_d under which M_d counts as not positive definite.
 MD_TOLERANCE = 1e-9
-
-#: Points of the segment from q* to q that :meth:`RegionEstimate.contains` checks.
-SEGMENT_POINTS = 24
 
 #: Default relative floor of det K(q_u) / det K(q_u*) inside a certified region.
 DET_MARGIN = 0.05
@@ -249,47 +257,6 @@ class _TorqueBank:
         return c, -sol[:, :, 1], -sol[:, :, 2]
 
 
-def _first_crossing(
-    c: np.ndarray, beta: np.ndarray, gamma: np.ndarray, limit: np.ndarray
-) -> np.ndarray:
-    """Per row, the smallest alpha >= 0 where some |c_i + beta_i alpha + gamma_i alpha^2|
-    reaches limit_i (0 where it already does at alpha = 0, inf where it never does), (N,)."""
-    best = np.full(c.shape, np.inf)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for sign in (1.0, -1.0):
-            d = c - sign * limit  # gamma a^2 + beta a + d = 0
-            lin = np.abs(gamma) <= 1e-12 * (np.abs(beta) + np.abs(d) + 1e-300)
-            r_lin = np.where(lin & (beta != 0), -d / np.where(beta != 0, beta, 1.0), np.inf)
-            disc = beta**2 - 4.0 * gamma * d
-            sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
-            for root in ((-beta - sq) / (2.0 * gamma), (-beta + sq) / (2.0 * gamma)):
-                r = np.where(lin, r_lin, root)
-                r = np.where(np.isfinite(r) & (r >= 0.0), r, np.inf)
-                best = np.minimum(best, r)
-    best = np.where(np.abs(c) >= limit, 0.0, best)
-    return best.min(axis=1)
-
-
-def _ray_peak(
-    c: np.ndarray, beta: np.ndarray, gamma: np.ndarray, alpha_max: np.ndarray
-) -> np.ndarray:
-    """max |c + beta alpha + gamma alpha^2| over alpha in [0, alpha_max] per row and
-    component, (N, m)."""
-    am = alpha_max[:, None]
-    ends = np.maximum(np.abs(c), np.abs(c + beta * am + gamma * am**2))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        av = np.where(gamma != 0, -beta / (2.0 * np.where(gamma != 0, gamma, 1.0)), -1.0)
-    inside = (av > 0) & (av < am)
-    vertex = np.where(inside, np.abs(c + beta * av + gamma * av**2), 0.0)
-    return np.maximum(ends, vertex)
-
-
-def _unit_directions(rng: np.random.Generator, count: int, n: int) -> np.ndarray:
-    """``count`` seeded unit vectors of R^n (velocity directions of the torque rays)."""
-    d = rng.standard_normal((count, n))
-    return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-
 def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
     """The bound b (m,) [N] or [N m] of :math:`|\\tau_i| \\le b_i` from ``torque_limits``,
     or None when no coordinate is limited.
@@ -301,47 +268,27 @@ def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
     m = robot.m
     if torque_limits is None:
         return None
-    if isinstance(torque_limits, str):
-        if torque_limits != "urdf":
-            raise ConfigurationError(
-                f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m], got "
-                f"{torque_limits!r}"
-            )
+    what = (
+        f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: none), "
+        f"got {torque_limits!r:.60}"
+    )
+    if isinstance(torque_limits, str) and torque_limits == "urdf":
         eff = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
         lim = np.where(np.isfinite(eff) & (eff > 0), eff, np.inf)
     else:
-        what = (
-            f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: "
-            f"none), got {torque_limits!r:.60}"
-        )
-        if isinstance(torque_limits, (bool, np.bool_, bytes)):
+        if isinstance(torque_limits, (str, bool, np.bool_, bytes)):
             raise ConfigurationError(what)
         try:
             arr = np.asarray(torque_limits, dtype=float)
         except (TypeError, ValueError, OverflowError) as exc:
             raise ConfigurationError(what) from exc
-        if arr.ndim == 0:
-            arr = np.full(m, float(arr))
-        if arr.shape != (m,) or np.any(np.isnan(arr)) or np.any(arr <= 0):
+        lim = np.full(m, float(arr)) if arr.ndim == 0 else arr.copy()
+        if lim.shape != (m,) or not np.all(lim > 0):  # NaN fails too
             raise ConfigurationError(what)
-        lim = arr.copy()
     if not np.any(np.isfinite(lim)):
         return None
     lim.setflags(write=False)
     return lim
-
-
-def _boundary_samples(
-    rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, count: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """``count`` seeded configurations on the faces of the box, and the face of each
-    (index 2 i for q_i = lo_i, 2 i + 1 for q_i = hi_i), spread evenly over the faces."""
-    n = len(lo)
-    faces = np.arange(count) % (2 * n)
-    qs = rng.uniform(lo, hi, size=(count, n))
-    i = faces // 2
-    qs[np.arange(count), i] = np.where(faces % 2 == 0, lo[i], hi[i])
-    return qs, faces
 
 
 # ---------------------------------------------------------------------------- result
@@ -583,21 +530,11 @@ class _PidpbcLevel:
         self.det_star = ctrl.det_gain(ctrl.q_star)
         self.det_margin = det_margin
         self.level = -np.inf  # set once the level is known
-        self.samples_ok: np.ndarray = np.zeros(0, dtype=bool)
-        self.samples_Vd: np.ndarray = np.zeros(0)
-
-    def det_ratio(self, q: np.ndarray) -> float:
-        return self.ctrl.det_gain(q) / self.det_star
-
-    def md_ratio(self, q: np.ndarray) -> float:
-        w = np.linalg.eigvalsh(self.ctrl.desired_inertia(q))
-        return float(w[0] / max(abs(w).max(), 1e-300))
 
     def good(self, qs: np.ndarray) -> np.ndarray:
         """A5 (with the margin) and A7 at every row of qs (..., n), (...) bools."""
         ctrl = self.ctrl
-        flat = qs.reshape(-1, ctrl.robot.n)
-        bank = _Bank(ctrl.robot, flat)
+        bank = _Bank(ctrl.robot, qs.reshape(-1, ctrl.robot.n))
         det_r = bank.gain(ctrl.gains, ctrl.KD)[1] / self.det_star
         md_r = bank.inertia_ratio(ctrl.gains, ctrl.KD)
         return ((det_r > self.det_margin) & (md_r > MD_TOLERANCE)).reshape(qs.shape[:-1])
@@ -617,153 +554,40 @@ class _PidpbcLevel:
     def member(self, q: np.ndarray, v: np.ndarray) -> bool:
         return bool(self.members(q[None], v[None])[0])
 
-    def draw(
-        self, g: np.random.Generator, box: tuple[np.ndarray, np.ndarray]
-    ) -> tuple[np.ndarray, np.ndarray] | None:
+    def draw(self, g: np.random.Generator, box: Box) -> tuple[np.ndarray, np.ndarray] | None:
         """A state inside: on a random ray from q* towards a point of the box, before the
         ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there."""
         ctrl, level = self.ctrl, self.level
         target = g.uniform(box[0], box[1])
         points, Vd = _segment_potential(ctrl, target[None])
-        ok = (Vd[0] <= level) & self.good(points[0])
-        prefix = int(np.argmin(ok)) if not ok.all() else len(ok)
-        if prefix == 0:
-            return None
-        q = ctrl.q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - ctrl.q_star)
-        gap = level - ctrl.desired_potential(q)
-        try:
-            L = np.linalg.cholesky(ctrl.desired_inertia(q))
-        except np.linalg.LinAlgError:
-            return None
-        if gap <= 0:
-            return None
-        d = g.standard_normal(len(q))
-        d /= np.linalg.norm(d)
-        v = np.linalg.solve(L.T, d) * g.uniform(0.0, 1.0) * np.sqrt(2.0 * gap)
-        return q, v
-
-
-def _minimise(
-    f: Callable[[np.ndarray], float],
-    x0: np.ndarray,
-    method: str,
-    bounds: list[tuple[float | None, float | None]] | None = None,
-    constraint: Callable[[np.ndarray], float] | None = None,
-) -> np.ndarray | None:
-    """x from a local minimisation of f from x0 (``scipy.optimize.minimize``, 60 iterations)
-    with ``constraint(x) >= 0``; None where scipy fails. Counted on the progress bar."""
-    _progress.advance()
-    from scipy.optimize import minimize
-
-    cons = () if constraint is None else [{"type": "ineq", "fun": constraint}]
-    try:
-        res = minimize(
-            f, x0, method=method, bounds=bounds, constraints=cons, options={"maxiter": 60}
+        return ray_state(
+            g,
+            ctrl.q_star,
+            target,
+            (Vd[0] <= level) & self.good(points[0]),
+            lambda q: level - ctrl.desired_potential(q),
+            lambda q: np.linalg.cholesky(ctrl.desired_inertia(q)),
         )
-    except (ValueError, np.linalg.LinAlgError, PidPbcError):  # pragma: no cover
-        return None
-    return np.asarray(res.x, dtype=float).copy()
-
-
-def _refine_boundary(ctrl: PIDPBC, box: Box, q0: np.ndarray, face: int) -> np.ndarray:
-    """Minimise V_d over one face of the box from a sample on it (L-BFGS-B)."""
-    lo, hi = box
-    free = np.arange(len(lo)) != face // 2
-    if not free.any():
-        return q0
-
-    def full(x: np.ndarray) -> np.ndarray:
-        q = q0.copy()
-        q[free] = x
-        return q
-
-    bounds = list(zip(lo[free], hi[free], strict=True))
-    x = _minimise(lambda x: ctrl.desired_potential(full(x)), q0[free], "L-BFGS-B", bounds)
-    return q0 if x is None else full(x)
 
 
 def _refine_bad(lev: _PidpbcLevel, box: Box, q0: np.ndarray, which: str) -> np.ndarray:
     """Minimise V_d over the set where ``which`` (A5 or A7) fails, from a sample in it
     (SLSQP); returns q0 when the minimiser leaves the set (by more than 1e-9)."""
+    ctrl = lev.ctrl
 
     def cons(q: np.ndarray) -> float:
         if which == "A5":
-            return lev.det_margin - lev.det_ratio(q)
-        return MD_TOLERANCE - lev.md_ratio(q)
+            return lev.det_margin - ctrl.det_gain(q) / lev.det_star
+        w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
+        return MD_TOLERANCE - float(w[0] / max(abs(w).max(), 1e-300))
 
     bounds = list(zip(box[0], box[1], strict=True))
-    x = _minimise(lev.ctrl.desired_potential, q0, "SLSQP", bounds, cons)
+    x = minimise(ctrl.desired_potential, q0, "SLSQP", bounds, cons)
     if x is None:
         return q0
     q = np.clip(x, box[0], box[1])
     # SLSQP ends on the constraint's boundary up to rounding (1e-14 here and there)
     return q if cons(q) >= -1e-9 else q0
-
-
-def _refine_torque(
-    ctrl: PIDPBC, box: Box, x0: np.ndarray, i: int, sign: float, limit: float
-) -> np.ndarray:
-    """The state (q, v) of smallest H_d where sign tau_i >= limit, from x0 (SLSQP over
-    (q, v), q in the box); x0 when the minimiser fails or leaves the set."""
-    n = ctrl.robot.n
-
-    def cons(x: np.ndarray) -> float:
-        try:
-            return float(sign * ctrl.static_torque(x[:n], x[n:])[i] - limit)
-        except PidPbcError:
-            return -1.0
-
-    def H(x: np.ndarray) -> float:
-        return float(ctrl.lyapunov(x[:n], x[n:]))
-
-    bounds = list(zip(box[0], box[1], strict=True)) + [(None, None)] * n
-    x = _minimise(H, x0, "SLSQP", bounds, cons)
-    if x is None:
-        return x0
-    x[:n] = np.clip(x[:n], box[0], box[1])
-    return x if cons(x) >= -1e-9 * max(limit, 1.0) and H(x) < H(x0) else x0
-
-
-def _pidpbc_candidates(
-    lev: _PidpbcLevel, box: Box, qs: np.ndarray, qb: np.ndarray, faces: np.ndarray, refine: bool
-) -> tuple[list[tuple[float, str, np.ndarray, str]], _Bank]:
-    """Levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
-    sample where A5 or A7 fails and the lowest samples of the boundary, each refined; and
-    the interior samples' bank."""
-    ctrl, robot = lev.ctrl, lev.ctrl.robot
-    g, KI, KD = ctrl.gains, ctrl.KI, ctrl.KD
-    inner, outer = _Bank(robot, qs, ctrl.q_star), _Bank(robot, qb, ctrl.q_star)
-    det_r = inner.gain(g, KD)[1] / lev.det_star
-    md_r = inner.inertia_ratio(g, KD)
-    Vd, Vb = inner.potential(g, KI), outer.potential(g, KI)
-    lev.samples_ok = (det_r > lev.det_margin) & (md_r > MD_TOLERANCE)
-    lev.samples_Vd = Vd
-    out: list[tuple[float, str, np.ndarray, str]] = []
-    if not lev.good(ctrl.q_star[None])[0] or not _hessian_ok(ctrl):
-        what = (
-            "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not positive definite)"
-        )
-        out.append((ctrl.desired_potential(ctrl.q_star), "equilibrium", ctrl.q_star.copy(), what))
-    for name, bad, what in (
-        ("A5", det_r <= lev.det_margin, f"det K(q_u)/det K(q_u*) falls to {lev.det_margin:g}"),
-        ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
-    ):
-        if np.any(bad):
-            k = int(np.flatnonzero(bad)[np.argmin(Vd[bad])])
-            q = _refine_bad(lev, box, qs[k], name) if refine else qs[k]
-            q = q if ctrl.desired_potential(q) < Vd[k] else qs[k]
-            out.append((ctrl.desired_potential(q), name, q, what))
-    for k in np.argsort(Vb)[: 2 if refine else 1]:
-        q = _refine_boundary(ctrl, box, qb[k], int(faces[k])) if refine else qb[k]
-        q = q if ctrl.desired_potential(q) < Vb[k] else qb[k]
-        i = int(faces[k]) // 2
-        side = "lower" if faces[k] % 2 == 0 else "upper"
-        what = (
-            f"V_d reaches the level on the {side} face {robot.coordinate_names[i]} = "
-            f"{q[i]:.4g} of the domain"
-        )
-        out.append((ctrl.desired_potential(q), "domain", q, what))
-    return out, inner
 
 
 def _pidpbc_region(
@@ -776,54 +600,61 @@ def _pidpbc_region(
     limit: np.ndarray | None = None,
 ) -> RegionEstimate:
     """:func:`region_of_attraction` for a PID-PBC (see the module docstring)."""
-    robot = ctrl.robot
-    n, s = robot.n, robot.s
+    robot, g, KI, KD = ctrl.robot, ctrl.gains, ctrl.KI, ctrl.KD
+    n, V = robot.n, ctrl.desired_potential
     rng = np.random.default_rng(seed)
     qs = rng.uniform(box[0], box[1], size=(samples, n))
     nb = max(4 * n, samples // 4)
-    qb, faces = _boundary_samples(rng, box[0], box[1], nb)
+    qb, faces = face_samples(rng, box[0], box[1], nb)
     lev = _PidpbcLevel(ctrl, det_margin)
-    Vd_star = ctrl.desired_potential(ctrl.q_star)
-    candidates, bank = _pidpbc_candidates(lev, box, qs, qb, faces, refine)
+    Vd_star = V(ctrl.q_star)
+    # the levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
+    # sample where A5 or A7 fails and the lowest samples of the boundary, each refined
+    bank, outer = _Bank(robot, qs, ctrl.q_star), _Bank(robot, qb, ctrl.q_star)
+    det_r = bank.gain(g, KD)[1] / lev.det_star
+    md_r = bank.inertia_ratio(g, KD)
+    Vd, Vb = bank.potential(g, KI), outer.potential(g, KI)
+    candidates: list[tuple[float, str, np.ndarray, str]] = []
+    for name, bad, what in (
+        ("A5", det_r <= det_margin, f"det K(q_u)/det K(q_u*) falls to {det_margin:g}"),
+        ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
+    ):
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[np.argmin(Vd[bad])])
+            q = _refine_bad(lev, box, qs[k], name) if refine else qs[k]
+            q = q if V(q) < Vd[k] else qs[k]
+            candidates.append((V(q), name, q, what))
+    for k in np.argsort(Vb)[: 2 if refine else 1]:
+        q = refine_face(V, box, qb[k], int(faces[k])) if refine else qb[k]
+        detail = face_detail(robot.coordinate_names, q, int(faces[k]))
+        candidates.append((V(q), "domain", q, detail))
     level, binding, where, what = min(candidates, key=lambda c: c[0])
-    if binding != "equilibrium" and any(c[1] == "equilibrium" for c in candidates):
-        level, binding, where, what = next(c for c in candidates if c[1] == "equilibrium")
+    if not lev.good(ctrl.q_star[None])[0] or not _hessian_ok(ctrl):
+        level, binding, where = Vd_star, "equilibrium", ctrl.q_star.copy()
+        what = (
+            "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not positive definite)"
+        )
+    good = (det_r > det_margin) & (md_r > MD_TOLERANCE)
     state: np.ndarray | None = None
-    # the torque tau = c + beta alpha + gamma alpha^2 on qdot = alpha w and H_d = V_d +
-    # kinetic alpha^2 along one seeded direction w per interior sample (_TorqueBank)
-    ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
+    # the torque on one seeded velocity ray per interior sample (_TorqueBank)
+    ws = unit_directions(np.random.default_rng([seed, 3]), samples, n)
     tb = _TorqueBank(robot, bank, ws, ctrl.cancel_potential, ctrl.q_star)
-    c, beta, gamma = tb.coefficients(ctrl.gains, ctrl.KP, ctrl.KI, ctrl.KD)
-    kinetic = 0.5 * np.einsum("ki,kij,kj->k", ws, bank.desired_inertia(ctrl.gains, ctrl.KD), ws)
-    ok = lev.samples_ok & (kinetic > 0)
+    c, beta, gamma = tb.coefficients(g, ctrl.KP, KI, KD)
+    kinetic = 0.5 * np.einsum("ki,kij,kj->k", ws, bank.desired_inertia(g, KD), ws)
+    ok = good & (kinetic > 0)
+    rays = Rays(qs, ws, np.where(ok, Vd, np.inf), kinetic, c, beta, gamma)
     if limit is not None and binding != "equilibrium":
-        alpha = _first_crossing(c, beta, gamma, limit)
-        H = np.where(ok & np.isfinite(alpha), lev.samples_Vd + kinetic * alpha**2, np.inf)
-        k = int(np.argmin(H))
-        if H[k] < level:
-            x = np.concatenate([qs[k], alpha[k] * ws[k]])
-            tau = c[k] + beta[k] * alpha[k] + gamma[k] * alpha[k] ** 2
-            i = int(np.argmax(np.abs(tau) / limit))
-            sign = 1.0 if tau[i] >= 0 else -1.0
-            if refine:
-                x = _refine_torque(ctrl, box, x, i, sign, float(limit[i]))
-            level, binding, where, state = float(ctrl.lyapunov(x[:n], x[n:])), "torque", x[:n], x
-            unit = "N" if robot.joint_kinds[s + i] == "prismatic" else "N m"
-            what = (
-                f"|tau| of {robot.coordinate_names[s + i]} reaches its limit "
-                f"{float(limit[i]):.4g} {unit} at this state (qdot = "
-                + np.array2string(x[n:], precision=4, separator=", ")
-                + ")"
-            )
+        hit = rays.binding(
+            robot, limit, level, ctrl.lyapunov, ctrl.static_torque, box if refine else None
+        )
+        if hit is not None:
+            level, state, what = hit
+            binding, where = "torque", state[:n]
     lev.level = level = max(level, Vd_star)
-    below = ok & (lev.samples_Vd < level)  # the open set: its boundary may reach the limit
-    alpha_max = np.sqrt(np.maximum(level - lev.samples_Vd, 0.0) / np.where(ok, kinetic, 1.0))
-    peak = (
-        _ray_peak(c[below], beta[below], gamma[below], alpha_max[below]).max(axis=0)
-        if np.any(below)
-        else np.abs(ctrl.static_torque(ctrl.q_star, np.zeros(n)))
-    )
-    good = lev.samples_ok & (lev.samples_Vd <= level)
+    peak = rays.peak(level)  # the open set: its boundary may reach the limit
+    if peak is None:
+        peak = np.abs(ctrl.static_torque(ctrl.q_star, np.zeros(n)))
+    good = good & (Vd <= level)
     inside = qs[good][lev.members(qs[good])] if level > Vd_star else qs[:0]
     extent = (np.min(inside, axis=0), np.max(inside, axis=0)) if len(inside) else None
     return RegionEstimate(
@@ -851,15 +682,10 @@ def _pidpbc_region(
 
 
 def _hessian_ratio(X: np.ndarray, Hu: np.ndarray, g: Gains, KI: np.ndarray) -> float:
-    """min eig / max |eig| of the Hessian of V_d at q* (eq. (34) [vdph]), J^T K_I J +
-    k_e k_u Hess V_u(q_u*) with J = [(k_a - k_u) X, k_a I], X = m_aa^-1 m_au(q_u*): A7's
+    """min eig / max |eig| of the Hessian of V_d at q* (eq. (34) [vdph]) from X =
+    m_aa^-1 m_au(q_u*) and Hess V_u(q_u*) (:func:`pidpbc_pin.gains.vd_hessian`): A7's
     isolated minimum (see PIDPBC.check_gains)."""
-    s, m = X.shape[1], X.shape[0]
-    J = np.hstack([(g.ka - g.ku) * X, g.ka * np.eye(m)])
-    H = J.T @ KI @ J
-    H[:s, :s] += g.ke * g.ku * Hu
-    w = np.linalg.eigvalsh(H)
-    return float(w[0] / max(abs(w[-1]), 1e-300))
+    return gain_checks.spectrum(gain_checks.vd_hessian(g, KI, X, Hu))[1]
 
 
 def _hessian_ok(ctrl: PIDPBC) -> bool:
@@ -872,7 +698,7 @@ def _hessian_ok(ctrl: PIDPBC) -> bool:
 # ---------------------------------------------------------------------------- quadratic
 def _ball(rng: np.random.Generator, count: int, dim: int) -> np.ndarray:
     """``count`` points uniform in the unit ball of R^dim."""
-    return _unit_directions(rng, count, dim) * rng.uniform(0.0, 1.0, (count, 1)) ** (1.0 / dim)
+    return unit_directions(rng, count, dim) * rng.uniform(0.0, 1.0, (count, 1)) ** (1.0 / dim)
 
 
 def _quadratic_region(
@@ -937,8 +763,9 @@ def _quadratic_region(
         if np.any(bad):
             k = int(np.flatnonzero(bad)[np.argmin(Vs[bad])])
             e = E[k]
-            if refine:
-                e = _refine_rate(V, rate, e)
+            if refine:  # the state of smallest V where dV/dt >= 0, from e (SLSQP)
+                x = minimise(V, e, "SLSQP", constraint=rate)
+                e = x if x is not None and rate(x) >= 0.0 and V(x) > 0.0 else e
             if V(e) < level:
                 level, binding, where = V(e), "dV/dt", e
                 detail = f"dV/dt = {rate(e):.3g} >= 0 of the nonlinear closed loop at this state"
@@ -950,7 +777,11 @@ def _quadratic_region(
         e = np.sqrt(level) * np.linalg.solve(L.T, _ball(g, 1, 2 * n)[0])
         return q_star + e[:n], e[n:]
 
-    frac, extent = _ellipsoid_at_rest(P[:n, :n], q_star, box, level, samples, seed)
+    # the share of seeded configurations of the box, at rest, in the ellipsoid, and the
+    # extent of its section at rest (half-width sqrt(c (P_qq^-1)_ii)), clipped to the box
+    qs = np.random.default_rng([seed, 2]).uniform(lo, hi, size=(samples, n))
+    frac = float(np.mean(np.einsum("ki,ij,kj->k", qs - q_star, P[:n, :n], qs - q_star) <= level))
+    half = np.sqrt(level * np.diag(np.linalg.inv(P[:n, :n])))
     return RegionEstimate(
         controller=repr(ctrl),
         lyapunov="x^T P x (LQR)",
@@ -965,35 +796,13 @@ def _quadratic_region(
         seed=seed,
         domain=box,
         fraction=frac,
-        extent=extent,
+        extent=(np.maximum(q_star - half, lo), np.minimum(q_star + half, hi)),
         coordinate_names=robot.coordinate_names,
         robot_name=robot.name,
         torque_limit=None if limit is None else np.array(limit),
         _member=member,
         _draw=draw,
     )
-
-
-def _ellipsoid_at_rest(
-    Pqq: np.ndarray, q_star: np.ndarray, box: Box, level: float, samples: int, seed: int
-) -> tuple[float, Box]:
-    """The share of ``samples`` seeded configurations of the box, at rest, inside
-    :math:`\\{\\tilde q^\\top P_{qq} \\tilde q \\le c\\}`, and that ellipse's extent
-    per coordinate (its half-width :math:`\\sqrt{c\\,(P_{qq}^{-1})_{ii}}`), clipped to the
-    box."""
-    lo, hi = box
-    qs = np.random.default_rng([seed, 2]).uniform(lo, hi, size=(samples, len(q_star)))
-    frac = float(np.mean(np.einsum("ki,ij,kj->k", qs - q_star, Pqq, qs - q_star) <= level))
-    half = np.sqrt(level * np.diag(np.linalg.inv(Pqq)))
-    return frac, (np.maximum(q_star - half, lo), np.minimum(q_star + half, hi))
-
-
-def _refine_rate(
-    V: Callable[[np.ndarray], float], rate: Callable[[np.ndarray], float], e0: np.ndarray
-) -> np.ndarray:
-    """The state of smallest V where dV/dt >= 0, from e0 (SLSQP); e0 if it fails."""
-    e = _minimise(V, e0, "SLSQP", constraint=rate)
-    return e if e is not None and rate(e) >= 0.0 and V(e) > 0.0 else e0
 
 
 # ---------------------------------------------------------------------------- entry point

@@ -47,7 +47,7 @@ from ..ida import IDAPBC, IdaReport, check_idapbc
 from ..ida.matching import default_inertia, linear_closed_loop
 from ..reports import Result, domain_text, evidence
 from ..robot import Robot
-from ._types import DomainLike
+from ._types import DomainLike, fields_of
 from .region import RegionEstimate, TorqueLimitsLike, region_of_attraction, torque_limit
 
 #: scipy.optimize, imported by the first search (the analysis layer loads without it)
@@ -148,32 +148,22 @@ class IdaTuningResult(Result):
         return [repr(self._robot_name()), f"decay_rate={self.decay_rate:.4g}", "method='idapbc'"]
 
     def _content(self) -> dict[str, object]:
-        c = self.controller
+        c, reg = self.controller, self.region
         return {
             **evidence(self.samples, self.seed, self.domain),
             "method": "idapbc",
             "inertia": c.inertia,
             "potential_gain": c.potential_gain,
             "damping": c.K_v,
-            "kappa": self.kappa,
-            "rho": self.rho,
-            "nu": self.nu,
-            "decay_rate": self.decay_rate,
-            "default_decay_rate": self.default_decay_rate,
+            **fields_of(self, "kappa", "rho", "nu", "decay_rate", "default_decay_rate"),
             "poles_real": self.poles.real,
             "poles_imag": self.poles.imag,
             "holds": self.report.holds,
             "interval": list(c.interval),
-            "region_level": self.region.level,
-            "region_binding": self.region.binding,
-            "region_fraction": self.region.fraction,
-            "objective": self.objective,
-            "value": self.value,
+            **{f"region_{k}": getattr(reg, k) for k in ("level", "binding", "fraction")},
+            **fields_of(self, "objective", "value"),
             "notes": list(self.notes),
-            "evaluations": self.evaluations,
-            "wall_time": self.wall_time,
-            "torque_limit": self.torque_limit,
-            "peak_torque": self.peak_torque,
+            **fields_of(self, "evaluations", "wall_time", "torque_limit", "peak_torque"),
         }
 
 
@@ -187,33 +177,34 @@ class _Closed:
         self.rate0 = float(np.sqrt(abs(self.h) / self.M[0, 0]))
         self.evaluations = 0
 
+    def vpp(self, Md: np.ndarray) -> float:
+        """V_p''(q_r*) of the design with M_d* = Md."""
+        return float(self.h / np.linalg.solve(self.M, Md[:, 0])[self.r])
+
     def design(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(M_d*, P, K_v) of x = (log10 κ, log10 ρ, log10 ν)."""
         kappa, rho, nu = 10.0 ** np.asarray(x, dtype=float)
         n, m = self.robot.n, self.robot.m
         Md = default_inertia(self.robot, self.q_star, self.r, float(kappa))
-        vpp = self.h / np.linalg.solve(self.M, Md[:, 0])[self.r]
-        P = rho * abs(vpp) * np.eye(n - 1)
+        P = rho * abs(self.vpp(Md)) * np.eye(n - 1)
         Kv = nu * float(np.linalg.eigvalsh(Md)[-1]) * self.rate0 * np.eye(m)
         return Md, P, Kv
 
     def scales(self, Md: np.ndarray, P: np.ndarray, Kv: np.ndarray) -> tuple[float, float, float]:
         """(κ, ρ, ν) of a design of this family (P, K_v read off their (1, 1) entries)."""
-        vpp = self.h / np.linalg.solve(self.M, Md[:, 0])[self.r]
         scale = float(np.linalg.eigvalsh(Md)[-1]) * self.rate0
-        return float(Md[0, 0] / self.M[0, 0]), float(P[0, 0] / abs(vpp)), float(Kv[0, 0] / scale)
-
-    def decay(self, Md: np.ndarray, P: np.ndarray, Kv: np.ndarray) -> float:
-        self.evaluations += 1
-        vpp = self.h / np.linalg.solve(self.M, Md[:, 0])[self.r]
-        A = linear_closed_loop(self.M, Md, self.r, vpp, P, Kv)
-        return -float(np.linalg.eigvals(A).real.max())
+        kappa = float(Md[0, 0] / self.M[0, 0])
+        return kappa, float(P[0, 0] / abs(self.vpp(Md))), float(Kv[0, 0] / scale)
 
     def cost(self, x: np.ndarray) -> float:
+        """Minus the decay rate of the linearised loop of the design of x (inf if none)."""
         try:
-            return -self.decay(*self.design(x))
+            Md, P, Kv = self.design(x)
+            self.evaluations += 1
+            A = linear_closed_loop(self.M, Md, self.r, self.vpp(Md), P, Kv)
         except (IdaPbcError, np.linalg.LinAlgError):
             return np.inf
+        return float(np.linalg.eigvals(A).real.max())
 
 
 def _decay(ctrl: IDAPBC) -> tuple[float, np.ndarray]:
@@ -264,7 +255,27 @@ def tune_idapbc(
     limit = torque_limit(robot, torque_limits)
     bounds = np.array(LOG_BOUNDS)
     notes: list[str] = []
-    designs: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    Design = tuple[float, np.ndarray, np.ndarray, np.ndarray]
+    Best = tuple[float, IDAPBC, RegionEstimate, float]
+
+    def pick(what: str, weight: bool, designs: list[Design], top: Best | None = None) -> Best:
+        """The best of ``top`` and the designs (x, M_d*, P, K_v) that build, by decay rate
+        (x the share of the samples in the region with ``weight``): (score, IDAPBC,
+        region, x)."""
+        for x, Md, P, Kv in designs:
+            try:
+                c = IDAPBC(robot, q, Md, P, Kv)
+            except IdaPbcError as exc:
+                notes.append(f"{what} {x:.3g} fails {exc.condition}: left out")
+                continue
+            reg = region_of_attraction(c, domain, samples, seed, torque_limits=torque_limits)
+            score = _decay(c)[0] * (reg.fraction if weight else 1.0)
+            if top is None or score > top[0]:
+                top = (score, c, reg, x)
+        assert top is not None  # the default design builds (it is built above)
+        return top
+
+    designs: list[Design] = []
     for k in [None] if objective == "decay" else np.log10(KAPPAS):
         free = slice(0, 3) if k is None else slice(1, 3)
 
@@ -276,37 +287,18 @@ def tune_idapbc(
             init="latinhypercube", polish=True, tol=1e-8,
         )  # fmt: skip
         y = np.clip(np.asarray(res.x, dtype=float), bounds[free, 0], bounds[free, 1])
-        designs.append(closed.design(y if k is None else np.concatenate([[k], y])))
-    designs.append((default.inertia, default.potential_gain, default.K_v))
-    best: tuple[float, IDAPBC, RegionEstimate] | None = None
-    for Md, P, Kv in designs:
-        try:
-            c = IDAPBC(robot, q, Md, P, Kv)
-        except IdaPbcError as exc:
-            notes.append(f"a searched design (kappa {Md[0, 0] / closed.M[0, 0]:.3g}) fails "
-                         f"{exc.condition}: left out")  # fmt: skip
-            continue
-        reg = region_of_attraction(c, domain, samples, seed, torque_limits=torque_limits)
-        score = _decay(c)[0] * (1.0 if objective == "decay" else reg.fraction)
-        if best is None or score > best[0]:
-            best = (score, c, reg)
-    assert best is not None  # the default design is built above
-    value, ctrl, region = best
+        Md, P, Kv = closed.design(y if k is None else np.concatenate([[k], y]))
+        designs.append((float(Md[0, 0] / closed.M[0, 0]), Md, P, Kv))
+    untuned = (default.inertia, default.potential_gain, default.K_v)
+    designs.append((closed.scales(*untuned)[0], *untuned))
+    value, ctrl, region, _ = pick("a searched design of kappa", objective == "region", designs)
     if np.array_equal(ctrl.K_v, default.K_v) and np.array_equal(ctrl.inertia, default.inertia):
         notes.append(f"the untuned default scores best on {objective}: kept")
     decay, poles = _decay(ctrl)
     if limit is not None and region.binding == "torque":
+        scaled = [(f, ctrl.inertia, f * ctrl.potential_gain, f * ctrl.K_v) for f in TORQUE_SCALES]
         top = (decay * region.fraction, ctrl, region, 1.0)
-        for f in TORQUE_SCALES[1:]:
-            try:
-                c = IDAPBC(robot, q, ctrl.inertia, f * ctrl.potential_gain, f * ctrl.K_v)
-            except IdaPbcError:
-                continue
-            reg = region_of_attraction(c, domain, samples, seed, torque_limits=torque_limits)
-            score = _decay(c)[0] * reg.fraction
-            if score > top[0]:
-                top = (score, c, reg, f)
-        value, ctrl, region, f = top
+        value, ctrl, region, f = pick("P and K_v scaled by", True, scaled[1:], top)
         decay, poles = _decay(ctrl)
         objective = "decay x torque-limited region"
         notes.append(

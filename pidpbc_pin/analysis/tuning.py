@@ -45,17 +45,15 @@ from ..protocols import SeedLike
 from ..reports import Result, domain_text, evidence
 from ..robot import Robot
 from ..simulation import Controller, Solver, simulate
+from ._box import face_samples, first_crossing, unit_directions
 from ._types import DomainLike, fields_of
 from .region import (
     DET_MARGIN,
     RegionEstimate,
     TorqueLimitsLike,
     _Bank,
-    _boundary_samples,
-    _first_crossing,
     _hessian_ratio,
     _TorqueBank,
-    _unit_directions,
     region_of_attraction,
     torque_limit,
 )
@@ -444,9 +442,9 @@ def _problem(
     boundary, torque = star, None
     if not probe:
         nb = max(4 * n, samples // 4)
-        qb, _ = _boundary_samples(np.random.default_rng([seed, 1]), lo, hi, nb)
+        qb, _ = face_samples(np.random.default_rng([seed, 1]), lo, hi, nb)
         boundary = _Bank(robot, qb, q_star)
-        ws = _unit_directions(np.random.default_rng([seed, 3]), samples, n)
+        ws = unit_directions(np.random.default_rng([seed, 3]), samples, n)
         torque = None if limit is None else _TorqueBank(robot, bank, ws, cancel, q_star)
     Hu_star = robot.potential_hessian(q_star)[: robot.s, : robot.s]
     return _Problem(
@@ -530,7 +528,7 @@ def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
     c, beta, gamma = p.torque.coefficients(g, KP, KI, KD)
     ws = p.torque.ws
     kin = 0.5 * np.einsum("ki,kij,kj->k", ws, p.bank.desired_inertia(g, KD), ws)
-    alpha = _first_crossing(c, beta, gamma, p.limit)
+    alpha = first_crossing(c, beta, gamma, p.limit)
     H = np.where(np.isfinite(alpha) & (kin > 0), Vd + kin * alpha**2, np.inf)
     ct = min(c0, float(H.min()))
     Vd_star = g.ke * g.ku * p.star.Vu[0]
