@@ -366,12 +366,10 @@ def search(
     """
     s = robot.s
     q_a = np.array(q_a, dtype=float)
-    lo_d, hi_d = robot.default_domain()
-    lo_l, hi_l = robot.position_limits()
-    lo, hi = lo_d[:s], hi_d[:s]
     periodic = np.array(_periodic(robot), dtype=bool)
-    lo = np.where(periodic, -math.pi, lo)
-    hi = np.where(periodic, math.pi, hi)
+    lo_d, hi_d = robot.default_domain()
+    lo, hi = np.where(periodic, -math.pi, lo_d[:s]), np.where(periodic, math.pi, hi_d[:s])
+    lo_l, hi_l = robot.position_limits()
     points, method = _starts(lo, hi, periodic, starts, seed)
     grads = np.array([robot.potential_gradient(np.concatenate([p, q_a]))[:s] for p in points])
     hess = np.array([robot.potential_hessian(np.concatenate([p, q_a]))[:s, :s] for p in points])
@@ -448,13 +446,11 @@ def nearest(
     free = np.setdiff1d(np.arange(s), flat)
     target = guess[:s]
     candidates: list[FloatArray] = []
+    periodic = np.array(_periodic(robot), dtype=bool)
     for r in found.roots:
         q_u = np.array(r.q_u, dtype=float)
         q_u[flat] = target[flat]
-        for i, periodic in enumerate(_periodic(robot)):
-            if periodic:
-                q_u[i] += _TWO_PI * round((target[i] - q_u[i]) / _TWO_PI)
-        candidates.append(q_u)
+        candidates.append(q_u + periodic * _TWO_PI * np.round((target - q_u) / _TWO_PI))
     if free.size:
         problem = _Problem(robot, guess, free)
         x = problem.solve(target[free], tol_abs, xtol)

@@ -102,12 +102,9 @@ def check_gains(
     seed = validation.seed(seed)
     box = validation.domain(robot, domain, centre=ctrl.q_star)
     qs = np.random.default_rng(seed).uniform(box[0], box[1], size=(samples, robot.n))
-    results = [_a5(ctrl, qs)]
-    if ctrl.derivative == "filtered":
-        results.append(_filter(ctrl, qs))
-    results += [_a7(ctrl, qs), _lemma1(ctrl.gains)]
+    filtered = [_filter(ctrl, qs)] if ctrl.derivative == "filtered" else []
     return GainReport(
-        results=tuple(results),
+        results=(_a5(ctrl, qs), *filtered, _a7(ctrl, qs), _lemma1(ctrl.gains)),
         samples=len(qs),
         seed=seed,
         domain=box,
@@ -190,11 +187,9 @@ def _a5(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     )
     if not same_sign:
         msg += "; det K changes sign, so it crosses 0 inside the domain"
+    holds = ctrl.derivative == "filtered" or (same_sign and margin > A5_MARGIN)
     if ctrl.derivative == "filtered":
         msg += " (not needed by the filtered derivative, which inverts no K; see 'filter')"
-        holds = True
-    else:
-        holds = same_sign and margin > A5_MARGIN
     worst = qs[int(np.argmin(np.abs(dets)))]
     return AssumptionResult(
         "A5", "det K(q_u) != 0 (well-posedness)", holds, margin, A5_MARGIN, worst, msg, sense=">="

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -30,13 +31,13 @@ optimize = LazyModule("scipy.optimize")
 
 __all__ = [
     "SEGMENT_POINTS",
+    "Level",
     "Rays",
     "face_detail",
     "face_samples",
     "first_crossing",
     "minimise",
     "ray_peak",
-    "ray_state",
     "refine_face",
     "unit_directions",
 ]
@@ -226,29 +227,50 @@ class Rays:
         return ray_peak(self.c[below], self.beta[below], self.gamma[below], amax).max(axis=0)
 
 
-def ray_state(
-    g: np.random.Generator,
-    q_star: np.ndarray,
-    target: np.ndarray,
-    ok: np.ndarray,
-    gap: Callable[[np.ndarray], float],
-    cholesky: Callable[[np.ndarray], np.ndarray],
-) -> tuple[np.ndarray, np.ndarray] | None:
-    """A state inside a region: on the ray from q* to ``target``, before the first of its
-    :data:`SEGMENT_POINTS` - 1 points not ``ok``, and a velocity in the kinetic-energy
-    ellipsoid left there (``gap(q)`` = level - V_d(q), ``cholesky(q)`` = L with L L^T the
-    kinetic energy's matrix); None when there is no room."""
-    prefix = int(np.argmin(ok)) if not ok.all() else len(ok)
-    if prefix == 0:
-        return None
-    q = q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - q_star)
-    room = gap(q)
-    try:
-        L = cholesky(q)
-    except np.linalg.LinAlgError:
-        return None
-    if room <= 0:
-        return None
-    d = g.standard_normal(len(q))
-    v = np.linalg.solve(L.T, d / np.linalg.norm(d)) * g.uniform(0.0, 1.0) * np.sqrt(2.0 * room)
-    return q, v
+class _Shaped(Protocol):
+    """A controller with a desired potential V_d and an equilibrium q*."""
+
+    @property
+    def q_star(self) -> np.ndarray: ...
+
+    def desired_potential(self, q: np.ndarray) -> float: ...
+
+
+class Level:
+    """A region's level c, for its membership test and for drawing states inside: the
+    subclasses say which points of the segment from q* to q lie in the region
+    (:meth:`segment_ok`) and give the kinetic energy's Cholesky factor (:meth:`cholesky`)."""
+
+    def __init__(self, ctrl: _Shaped, box: Box) -> None:
+        self.ctrl, self.box = ctrl, box
+        self.level = -np.inf  # set once the level is known
+
+    def segment_ok(self, q: np.ndarray) -> np.ndarray:
+        """Per interior point of the segment q* -> q (:data:`SEGMENT_POINTS` - 1), in the
+        region."""
+        raise NotImplementedError
+
+    def cholesky(self, q: np.ndarray) -> np.ndarray:
+        """L with L L^T the matrix of the kinetic energy of the Lyapunov function at q."""
+        raise NotImplementedError
+
+    def draw(self, g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
+        """A state inside: on a random ray from q* towards a point of the box, before the
+        ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there;
+        None when there is no room."""
+        q_star, target = self.ctrl.q_star, g.uniform(*self.box)
+        ok = self.segment_ok(target)
+        prefix = int(np.argmin(ok)) if not ok.all() else len(ok)
+        if prefix == 0:
+            return None
+        q = q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - q_star)
+        gap = self.level - self.ctrl.desired_potential(q)
+        try:
+            L = self.cholesky(q)
+        except np.linalg.LinAlgError:
+            return None
+        if gap <= 0:
+            return None
+        d = g.standard_normal(len(q))
+        v = np.linalg.solve(L.T, d / np.linalg.norm(d)) * g.uniform(0.0, 1.0) * np.sqrt(2.0 * gap)
+        return q, v

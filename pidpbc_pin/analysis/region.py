@@ -58,11 +58,11 @@ from ..robot import Robot
 from ..simulation import Controller
 from ._box import (
     SEGMENT_POINTS,
+    Level,
     Rays,
     face_detail,
     face_samples,
     minimise,
-    ray_state,
     refine_face,
     unit_directions,
 )
@@ -521,15 +521,16 @@ def _segment_potential(
     return points, Vd
 
 
-class _PidpbcLevel:
+class _PidpbcLevel(Level):
     """Evaluation of the PID-PBC conditions and H_d for one controller, for refinement,
     membership and drawing."""
 
-    def __init__(self, ctrl: PIDPBC, det_margin: float) -> None:
-        self.ctrl = ctrl
+    ctrl: PIDPBC
+
+    def __init__(self, ctrl: PIDPBC, box: Box, det_margin: float) -> None:
+        super().__init__(ctrl, box)
         self.det_star = ctrl.det_gain(ctrl.q_star)
         self.det_margin = det_margin
-        self.level = -np.inf  # set once the level is known
 
     def good(self, qs: np.ndarray) -> np.ndarray:
         """A5 (with the margin) and A7 at every row of qs (..., n), (...) bools."""
@@ -554,20 +555,12 @@ class _PidpbcLevel:
     def member(self, q: np.ndarray, v: np.ndarray) -> bool:
         return bool(self.members(q[None], v[None])[0])
 
-    def draw(self, g: np.random.Generator, box: Box) -> tuple[np.ndarray, np.ndarray] | None:
-        """A state inside: on a random ray from q* towards a point of the box, before the
-        ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there."""
-        ctrl, level = self.ctrl, self.level
-        target = g.uniform(box[0], box[1])
-        points, Vd = _segment_potential(ctrl, target[None])
-        return ray_state(
-            g,
-            ctrl.q_star,
-            target,
-            (Vd[0] <= level) & self.good(points[0]),
-            lambda q: level - ctrl.desired_potential(q),
-            lambda q: np.linalg.cholesky(ctrl.desired_inertia(q)),
-        )
+    def segment_ok(self, q: np.ndarray) -> np.ndarray:
+        points, Vd = _segment_potential(self.ctrl, q[None])
+        return np.asarray((Vd[0] <= self.level) & self.good(points[0]))
+
+    def cholesky(self, q: np.ndarray) -> np.ndarray:
+        return np.asarray(np.linalg.cholesky(self.ctrl.desired_inertia(q)))
 
 
 def _refine_bad(lev: _PidpbcLevel, box: Box, q0: np.ndarray, which: str) -> np.ndarray:
@@ -606,7 +599,7 @@ def _pidpbc_region(
     qs = rng.uniform(box[0], box[1], size=(samples, n))
     nb = max(4 * n, samples // 4)
     qb, faces = face_samples(rng, box[0], box[1], nb)
-    lev = _PidpbcLevel(ctrl, det_margin)
+    lev = _PidpbcLevel(ctrl, box, det_margin)
     Vd_star = V(ctrl.q_star)
     # the levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
     # sample where A5 or A7 fails and the lowest samples of the boundary, each refined
@@ -677,7 +670,7 @@ def _pidpbc_region(
         torque_limit=None if limit is None else np.array(limit),
         peak_torque=np.asarray(peak, dtype=float),
         _member=lev.member,
-        _draw=functools.partial(lev.draw, box=box),
+        _draw=lev.draw,
     )
 
 

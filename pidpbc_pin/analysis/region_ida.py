@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from ..ida import IDAPBC
-from ._box import SEGMENT_POINTS, Rays, face_detail, face_samples, ray_state, refine_face
+from ._box import SEGMENT_POINTS, Level, Rays, face_detail, face_samples, refine_face
 from ._types import Box
 
 __all__ = ["LYAPUNOV", "SEGMENT_POINTS", "ida_region"]
@@ -51,13 +51,10 @@ __all__ = ["LYAPUNOV", "SEGMENT_POINTS", "ida_region"]
 LYAPUNOV = "H_d = 1/2 p^T M_d^-1 p + V_d (IDA-PBC)"
 
 
-class _IdaLevel:
+class _IdaLevel(Level):
     """H_d, V_d and the torque of one IDA-PBC on a box D' (q_r cut to the interval)."""
 
-    def __init__(self, ctrl: IDAPBC, box: tuple[np.ndarray, np.ndarray]) -> None:
-        self.ctrl = ctrl
-        self.box = box
-        self.level = 0.0
+    ctrl: IDAPBC
 
     def inside(self, q: np.ndarray) -> bool:
         lo, hi = self.box
@@ -79,24 +76,11 @@ class _IdaLevel:
             return False
         return bool(self.segment_ok(q).all())
 
-    def kinetic_cholesky(self, q: np.ndarray) -> np.ndarray:
+    def cholesky(self, q: np.ndarray) -> np.ndarray:
         """L with L L^T = M M_d^-1 M (the kinetic energy 1/2 qdot^T L L^T qdot of H_d)."""
         M = self.ctrl.robot.mass_matrix(q)
         K = M @ np.linalg.solve(self.ctrl.desired_inertia(q), M)
         return np.asarray(np.linalg.cholesky(0.5 * (K + K.T)))
-
-    def draw(self, g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
-        """A state on a random ray from q* before it leaves the region, with a velocity in
-        the kinetic-energy ellipsoid left there."""
-        target = g.uniform(*self.box)
-        return ray_state(
-            g,
-            self.ctrl.q_star,
-            target,
-            self.segment_ok(target),
-            lambda q: self.level - self.ctrl.desired_potential(q),
-            self.kinetic_cholesky,
-        )
 
 
 def _cut_box(ctrl: IDAPBC, box: tuple[np.ndarray, np.ndarray], slack: float = 0.0) -> Box:
