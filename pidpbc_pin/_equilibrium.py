@@ -285,10 +285,9 @@ def _periodic(robot: Robot) -> list[bool]:
     ]
 
 
-def _into_limits(
-    robot: Robot, q_u: FloatArray, lo: FloatArray, hi: FloatArray
-) -> FloatArray | None:
+def _into_limits(robot: Robot, q_u: FloatArray) -> FloatArray | None:
     """Step 4 of the module docstring: q_u wrapped into the limits, or None."""
+    lo, hi = robot.position_limits()
     out = q_u.copy()
     for i, (kind, periodic) in enumerate(zip(robot.joint_kinds, _periodic(robot), strict=False)):
         if periodic:
@@ -314,11 +313,9 @@ def _within(robot: Robot, q_u: FloatArray) -> bool:
 
 def _distance(robot: Robot, a: FloatArray, b: FloatArray) -> float:
     """Largest coordinate difference, modulo 2 pi on angles without limits."""
-    d = np.abs(a - b)
-    for i, periodic in enumerate(_periodic(robot)):
-        if periodic:
-            d[i] = abs(math.remainder(float(a[i] - b[i]), _TWO_PI))
-    return float(d.max()) if d.size else 0.0
+    d = a - b
+    d = np.abs(np.where(_periodic(robot), d - _TWO_PI * np.round(d / _TWO_PI), d))
+    return float(d.max(initial=0.0))
 
 
 def _pendulum(robot: Robot, free: IntArray) -> bool:
@@ -394,7 +391,7 @@ def search(
             continue
         q_u = reference.copy()
         q_u[free] = x
-        q_u_in = _into_limits(robot, q_u, lo_l[:s], hi_l[:s])
+        q_u_in = _into_limits(robot, q_u)
         if q_u_in is None:
             continue
         res = problem.residual(q_u_in[free])

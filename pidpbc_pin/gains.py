@@ -156,7 +156,7 @@ def warn_if_not_stabilising(ctrl: PidPbcLike) -> None:
     w_md, md_ratio = spectrum(ctrl.desired_inertia(ctrl.q_star))
     if not md_ratio > 0:
         reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
-    w_h, h_ratio = spectrum(_vd_hessian(ctrl))
+    w_h, h_ratio = spectrum(vd_hessian_of(ctrl))
     if not h_ratio > HESSIAN_RTOL:
         why = f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an isolated"
         reasons.append(("A7", why + " minimum of V_d"))
@@ -236,8 +236,8 @@ def vd_hessian(g: GainsLike, KI: FloatArray, X: FloatArray, Hu: FloatArray) -> F
     return H
 
 
-def _vd_hessian(ctrl: PidPbcLike) -> FloatArray:
-    """:func:`vd_hessian` of a controller."""
+def vd_hessian_of(ctrl: PidPbcLike) -> FloatArray:
+    """:func:`vd_hessian` of a controller at its q*."""
     robot, q, s = ctrl.robot, ctrl.q_star, ctrl.robot.s
     Hu = robot.potential_hessian(q)[:s, :s]
     return vd_hessian(ctrl.gains, ctrl.KI, robot.coupling_matrix(q), Hu)
@@ -248,7 +248,7 @@ def _a7(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     positive definite); V_d(q) < V_d(q*) on a sample makes the minimum only local."""
     ratios_a = np.array([spectrum(ctrl.desired_inertia(q))[1] for q in qs])
     md_ok = bool(ratios_a.min() > 0)
-    wH, hess_ratio = spectrum(_vd_hessian(ctrl))
+    wH, hess_ratio = spectrum(vd_hessian_of(ctrl))
     hess_ok = bool(hess_ratio > HESSIAN_RTOL)
     Vd_star = ctrl.desired_potential(ctrl.q_star)
     Vd = np.array([ctrl.desired_potential(q) for q in qs])

@@ -97,25 +97,8 @@ class Linearization:
                 ) from exc
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        labels = (self.state_names, self.input_names)
-        if not all(
-            isinstance(x, (tuple, list)) and all(isinstance(y, str) for y in x) for x in labels
-        ):
-            raise ConfigurationError(
-                f"Linearization.state_names and input_names must be tuples of str, got "
-                f"{self.state_names!r:.60} and {self.input_names!r:.60}"
-            )
-        if not isinstance(self.description, str):
-            raise ConfigurationError(
-                f"Linearization.description must be a str, got {self.description!r:.60}"
-            )
         N, m, idx = len(self.state_names), len(self.input_names), self.invariant_states
-        if not (
-            isinstance(idx, (tuple, list))
-            and (self.invariant is not None or not idx)
-            and all(isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in idx)
-            and all(0 <= i < N for i in idx)
-        ):
+        if (self.invariant is None and idx) or not all(0 <= int(i) < N for i in idx):
             raise ConfigurationError(
                 f"Linearization.invariant_states must be state indices in [0, {N}), one per "
                 f"row of invariant, got {idx!r:.60}"

@@ -37,7 +37,6 @@ __all__ = [
     "face_samples",
     "first_crossing",
     "minimise",
-    "ray_peak",
     "refine_face",
     "unit_directions",
 ]
@@ -94,20 +93,6 @@ def first_crossing(
                 best = np.minimum(best, r)
     best = np.where(np.abs(c) >= limit, 0.0, best)
     return best.min(axis=1)
-
-
-def ray_peak(
-    c: np.ndarray, beta: np.ndarray, gamma: np.ndarray, alpha_max: np.ndarray
-) -> np.ndarray:
-    """max |c + beta alpha + gamma alpha^2| over alpha in [0, alpha_max] per row and
-    component, (N, m)."""
-    am = alpha_max[:, None]
-    ends = np.maximum(np.abs(c), np.abs(c + beta * am + gamma * am**2))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        av = np.where(gamma != 0, -beta / (2.0 * np.where(gamma != 0, gamma, 1.0)), -1.0)
-    inside = (av > 0) & (av < am)
-    vertex = np.where(inside, np.abs(c + beta * av + gamma * av**2), 0.0)
-    return np.maximum(ends, vertex)
 
 
 def minimise(
@@ -219,12 +204,18 @@ class Rays:
 
     def peak(self, level: float) -> np.ndarray | None:
         """max |tau_i| (m,) on the rays of the samples below ``level``, up to the level
-        (None when there is none)."""
+        (None when there is none): the larger of the ends and of the vertex where it lies
+        inside."""
         below = self.Vd < level
         if not np.any(below):
             return None
-        amax = np.sqrt((level - self.Vd[below]) / self.kinetic[below])
-        return ray_peak(self.c[below], self.beta[below], self.gamma[below], amax).max(axis=0)
+        c, beta, gamma = self.c[below], self.beta[below], self.gamma[below]
+        am = np.sqrt((level - self.Vd[below]) / self.kinetic[below])[:, None]
+        ends = np.maximum(np.abs(c), np.abs(c + beta * am + gamma * am**2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            av = np.where(gamma != 0, -beta / (2.0 * np.where(gamma != 0, gamma, 1.0)), -1.0)
+        vertex = np.where((av > 0) & (av < am), np.abs(c + beta * av + gamma * av**2), 0.0)
+        return np.asarray(np.maximum(ends, vertex).max(axis=0))
 
 
 class _Shaped(Protocol):

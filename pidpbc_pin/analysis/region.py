@@ -292,6 +292,10 @@ def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
 
 
 # ---------------------------------------------------------------------------- result
+def _vec(x: np.ndarray) -> str:
+    return np.array2string(x, precision=4, separator=", ")
+
+
 @dataclass(frozen=True, repr=False)
 class RegionEstimate(Result):
     """A certified estimate of the region of attraction: a sub-level set of a Lyapunov
@@ -432,20 +436,12 @@ class RegionEstimate(Result):
         ]
         if self.empty:
             lines.append("  EMPTY: no level above the equilibrium's value is certified")
-        lines.append(
-            f"  bound by {self.binding} at q = "
-            + np.array2string(self.binding_q, precision=4, separator=", ")
-            + f": {self.detail}"
-        )
+        lines.append(f"  bound by {self.binding} at q = {_vec(self.binding_q)}: {self.detail}")
         if self.peak_torque is not None:
-            peak = np.array2string(self.peak_torque, precision=4, separator=", ")
-            lim = (
-                "no torque limit"
-                if self.torque_limit is None
-                else "limit |tau| <= "
-                + np.array2string(self.torque_limit, precision=4, separator=", ")
-            )
-            lines.append(f"  peak |tau| over the region {peak} [N]/[N m] ({lim})")
+            lim = "no torque limit"
+            if self.torque_limit is not None:
+                lim = f"limit |tau| <= {_vec(self.torque_limit)}"
+            lines.append(f"  peak |tau| over the region {_vec(self.peak_torque)} [N]/[N m] ({lim})")
         if self.extent is not None:
             lines.append(
                 "  at rest it reaches "
@@ -622,7 +618,8 @@ def _pidpbc_region(
         detail = face_detail(robot.coordinate_names, q, int(faces[k]))
         candidates.append((V(q), "domain", q, detail))
     level, binding, where, what = min(candidates, key=lambda c: c[0])
-    if not lev.good(ctrl.q_star[None])[0] or not _hessian_ok(ctrl):
+    hessian_ratio = gain_checks.spectrum(gain_checks.vd_hessian_of(ctrl))[1]
+    if not (lev.good(ctrl.q_star[None])[0] and hessian_ratio > gain_checks.HESSIAN_RTOL):
         level, binding, where = Vd_star, "equilibrium", ctrl.q_star.copy()
         what = (
             "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not positive definite)"
@@ -679,13 +676,6 @@ def _hessian_ratio(X: np.ndarray, Hu: np.ndarray, g: Gains, KI: np.ndarray) -> f
     m_aa^-1 m_au(q_u*) and Hess V_u(q_u*) (:func:`pidpbc_pin.gains.vd_hessian`): A7's
     isolated minimum (see PIDPBC.check_gains)."""
     return gain_checks.spectrum(gain_checks.vd_hessian(g, KI, X, Hu))[1]
-
-
-def _hessian_ok(ctrl: PIDPBC) -> bool:
-    """The Hessian of V_d at q* is > 0 (:func:`_hessian_ratio` above 1e-12)."""
-    robot, q = ctrl.robot, ctrl.q_star
-    Hu = robot.potential_hessian(q)[: robot.s, : robot.s]
-    return _hessian_ratio(robot.coupling_matrix(q), Hu, ctrl.gains, ctrl.KI) > 1e-12
 
 
 # ---------------------------------------------------------------------------- quadratic

@@ -135,26 +135,19 @@ def ida_region(
     lo, hi = D
     names = robot.coordinate_names
     unit = "m" if robot.joint_kinds[r] == "prismatic" else "rad"
+    ends = [j for j in (0, 1) if D[j][r] == ctrl.interval[j]]  # the interval's, in the box
     candidates: list[tuple[float, str, np.ndarray, str]] = [
         (
-            float(ctrl.table.values[k, n]),
+            float(ctrl.table.values[-j, n]),
             "interval",
-            _valley(ctrl, end),
-            f"V_p reaches the level at the {side} end {names[r]} = {end:.4g} {unit} of "
-            "the interval where the design holds (M_d > 0, V_d minimum, ODE solved)",
+            _valley(ctrl, ctrl.interval[j]),
+            f"V_p reaches the level at the {('lower', 'upper')[j]} end {names[r]} = "
+            f"{ctrl.interval[j]:.4g} {unit} of the interval where the design holds (M_d > 0, "
+            "V_d minimum, ODE solved)",
         )
-        for k, end, side, there in (
-            (0, ctrl.interval[0], "lower", lo[r] <= ctrl.interval[0]),
-            (-1, ctrl.interval[1], "upper", hi[r] >= ctrl.interval[1]),
-        )
-        if there
+        for j in ends
     ]
-    faces = [
-        2 * i + j
-        for i in range(n)
-        for j in (0, 1)
-        if not (i == r and (lo[r], hi[r])[j] == ctrl.interval[j])
-    ]
+    faces = [2 * i + j for i in range(n) for j in (0, 1) if not (i == r and j in ends)]
     rng = np.random.default_rng(seed)
     qs = rng.uniform(lo, hi, size=(samples, n))
     qs[:, r] = np.clip(qs[:, r], *np.nextafter(ctrl.interval, np.mean(ctrl.interval)))

@@ -246,8 +246,7 @@ def tune_idapbc(
     if objective not in OBJECTIVES:
         raise ConfigurationError(f"objective must be one of {OBJECTIVES}, got {objective!r:.60}")
     q = np.array(robot.check_vector(q_star), dtype=float)
-    rep = check_idapbc(robot, q)
-    bad = rep.failed()
+    bad = check_idapbc(robot, q).failed()
     if bad:
         raise IdaPbcError(bad[0].name, bad[0].message)
     default = IDAPBC(robot, q)
@@ -277,17 +276,15 @@ def tune_idapbc(
 
     designs: list[Design] = []
     for k in [None] if objective == "decay" else np.log10(KAPPAS):
-        free = slice(0, 3) if k is None else slice(1, 3)
-
-        def cost(y: np.ndarray, k: float | None = k) -> float:
-            return closed.cost(y if k is None else np.concatenate([[k], y]))
-
+        lead = [] if k is None else [k]  # the log10 kappa held fixed, if any
+        free = bounds[len(lead) :]
         res = optimize.differential_evolution(
-            cost, bounds[free], seed=seed, maxiter=int(maxiter), popsize=int(popsize),
-            init="latinhypercube", polish=True, tol=1e-8,
+            lambda y, lead=lead: closed.cost(np.concatenate([lead, y])), free, seed=seed,
+            maxiter=int(maxiter), popsize=int(popsize), init="latinhypercube", polish=True,
+            tol=1e-8,
         )  # fmt: skip
-        y = np.clip(np.asarray(res.x, dtype=float), bounds[free, 0], bounds[free, 1])
-        Md, P, Kv = closed.design(y if k is None else np.concatenate([[k], y]))
+        y = np.clip(np.asarray(res.x, dtype=float), free[:, 0], free[:, 1])
+        Md, P, Kv = closed.design(np.concatenate([lead, y]))
         designs.append((float(Md[0, 0] / closed.M[0, 0]), Md, P, Kv))
     untuned = (default.inertia, default.potential_gain, default.K_v)
     designs.append((closed.scales(*untuned)[0], *untuned))
