@@ -49,6 +49,7 @@ start can be missed (more ``starts`` narrow the grid).
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
@@ -258,11 +259,9 @@ def _starts(
     k = int(math.floor(starts ** (1.0 / s) + 1e-9)) if s else 0
     if k >= GRID_MIN_POINTS:
         axes = [
-            np.linspace(a, b, k, endpoint=not bool(p))
-            for a, b, p in zip(lo, hi, periodic, strict=True)
+            np.linspace(a, b, k, endpoint=not p) for a, b, p in zip(lo, hi, periodic, strict=True)
         ]
-        mesh = np.meshgrid(*axes, indexing="ij")
-        return np.stack([g.reshape(-1) for g in mesh], axis=1), "grid"
+        return np.array(list(itertools.product(*axes))), "grid"
     rng = np.random.default_rng(seed)
     strata = np.stack([rng.permutation(starts) for _ in range(s)], axis=1)
     u = (strata + rng.uniform(size=(starts, s))) / starts

@@ -288,12 +288,8 @@ def _plant_linearization(robot: Robot, q: np.ndarray, tau_eq: np.ndarray) -> Lin
     """The plant's A, B at (q, 0, tau_eq), the equilibrium already checked."""
     n, s = robot.n, robot.s
     dq, dv, Minv = plant_derivatives(robot, q, np.zeros(n), tau_eq)
-    A = np.zeros((2 * n, 2 * n))
-    A[:n, n:] = np.eye(n)
-    A[n:, :n] = dq
-    A[n:, n:] = dv
-    B = np.zeros((2 * n, robot.m))
-    B[n:] = Minv[:, s:]
+    A = np.block([[np.zeros((n, n)), np.eye(n)], [dq, dv]])
+    B = np.vstack([np.zeros((n, robot.m)), Minv[:, s:]])
     return Linearization(
         A,
         B,
@@ -380,11 +376,8 @@ def closed_loop_linearization(ctrl: PidPbcLike) -> Linearization:
         A[2 * n + m :, 2 * n + m :] = -b * np.eye(m)
     A[n : 2 * n] += Ba @ dtau
     A[2 * n : 2 * n + m, n : 2 * n] = Gam  # dz1/dt = y_d
-    B = np.zeros((N, m))
-    B[n : 2 * n] = Ba
-    L = np.zeros((m, N))
-    L[:, :n] = -Gam
-    L[:, 2 * n : 2 * n + m] = np.eye(m)
+    B = np.vstack([np.zeros((n, m)), Ba, np.zeros((N - 2 * n, m))])
+    L = np.hstack([-Gam, np.zeros((m, n)), np.eye(m), np.zeros((m, N - 2 * n - m))])
     x_star = np.concatenate([q_star, np.zeros(n), ctrl.z1_equilibrium, np.zeros(N - 2 * n - m)])
     variant = "with" if ctrl.cancel_potential else "without"
     return Linearization(

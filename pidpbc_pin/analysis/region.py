@@ -408,22 +408,18 @@ class RegionEstimate(Result):
         if self.empty:
             raise ConfigurationError("the certified region is empty: nothing to sample")
         assert self._draw is not None  # checked in __post_init__
-        qs: list[np.ndarray] = []
-        vs: list[np.ndarray] = []
-        tries = 0
-        while len(qs) < count:
-            tries += 1
-            if tries > 200 * count + 2000:
-                raise ConfigurationError(
-                    f"could not draw {count} states in the region by rejection after "
-                    f"{tries} tries (it fills {self.fraction:.2%} of the domain); narrow the "
-                    "domain around q*"
-                )
+        states: list[tuple[np.ndarray, np.ndarray]] = []
+        tries = 200 * count + 2000
+        for _ in range(tries):
             got = self._draw(rng)
             if got is not None and self.contains(*got):
-                qs.append(got[0])
-                vs.append(got[1])
-        return np.array(qs), np.array(vs)
+                states.append(got)
+                if len(states) == count:
+                    return np.array([q for q, _ in states]), np.array([v for _, v in states])
+        raise ConfigurationError(
+            f"could not draw {count} states in the region by rejection after {tries} tries "
+            f"(it fills {self.fraction:.2%} of the domain); narrow the domain around q*"
+        )
 
     # -------------------------------------------------------------- Result hooks
     def _title(self) -> str:
