@@ -160,15 +160,12 @@ def warn_if_not_stabilising(ctrl: PidPbcLike) -> None:
     if not h_ratio > HESSIAN_RTOL:
         why = f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an isolated"
         reasons.append(("A7", why + " minimum of V_d"))
-    pole = None
-    try:
-        poles = ctrl.poles()
+    try:  # a 0 joins the poles: it is never in the right half plane
+        poles = np.append(ctrl.poles(), 0.0)
     except (PidPbcError, np.linalg.LinAlgError):  # no linearisation: nothing to add
-        poles = np.zeros(0, dtype=complex)
-    if poles.size:
-        top = complex(poles[int(np.argmax(poles.real))])
-        if top.real > RHP_POLE_RTOL * max(1.0, float(np.abs(poles).max())):
-            pole = top
+        poles = np.zeros(1, dtype=complex)
+    top = complex(poles[int(np.argmax(poles.real))])
+    pole = top if top.real > RHP_POLE_RTOL * max(1.0, float(np.abs(poles).max())) else None
     if reasons or pole is not None:
         warnings.warn(
             GainWarning([a for a, _ in reasons], [r for _, r in reasons], pole, repr(ctrl)),

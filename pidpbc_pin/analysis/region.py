@@ -700,23 +700,15 @@ def _quadratic_region(
     :math:`\\dot V \\ge 0`, then by SLSQP over that set from the best such state. Inside,
     V decreases strictly along every trajectory: asymptotic stability, no LaSalle needed.
     """
-    robot = ctrl.robot
-    n = robot.n
-    lo, hi = box
-    q_star = np.asarray(ctrl.q_star, dtype=float)
-    P = np.asarray(ctrl.P, dtype=float)
-    Pinv = np.linalg.inv(P)
-    L = np.linalg.cholesky(P)
-    faces = [
+    robot, n, (lo, hi) = ctrl.robot, ctrl.robot.n, box
+    q_star, P = np.asarray(ctrl.q_star, dtype=float), np.asarray(ctrl.P, dtype=float)
+    Pinv, L = np.linalg.inv(P), np.linalg.cholesky(P)
+    # the largest ellipsoid in the box touches the face q_i = b of least (b - q_i*)^2 / Pinv_ii
+    level, i, b = min(
         (float((b - q_star[i]) ** 2 / Pinv[i, i]), i, b) for i in range(n) for b in (lo[i], hi[i])
-    ]
-    c_box, i_box, b_box = min(faces)
-    e_box = Pinv[:, i_box] * (b_box - q_star[i_box]) / Pinv[i_box, i_box]  # argmin on the face
-    level, binding, where = c_box, "domain", e_box
-    detail = (
-        f"the ellipsoid touches the face {robot.coordinate_names[i_box]} = {b_box:.4g} "
-        "of the domain"
     )
+    binding, where = "domain", Pinv[:, i] * (b - q_star[i]) / Pinv[i, i]  # argmin on the face
+    detail = f"the ellipsoid touches the face {robot.coordinate_names[i]} = {b:.4g} of the domain"
     rng = np.random.default_rng(seed)
 
     def V(e: np.ndarray) -> float:
@@ -725,12 +717,11 @@ def _quadratic_region(
     def rate(e: np.ndarray) -> float:
         return ctrl.lyapunov_rate(q_star + e[:n], e[n:])
 
-    torque = getattr(ctrl, "torque", None) if limit is not None else None
+    torque = getattr(ctrl, "torque", None)
     for _ in range(2):
         E = np.sqrt(level) * np.linalg.solve(L.T, _ball(rng, samples, 2 * n).T).T
         Vs = np.einsum("ki,ij,kj->k", E, P, E)
-        if torque is not None:
-            assert limit is not None
+        if limit is not None and torque is not None:
             over = np.array([np.max(np.abs(torque(q_star + e[:n], e[n:])) / limit) for e in E])
             hit = (over > 1.0) & (Vs < level)
             if np.any(hit):
