@@ -42,6 +42,7 @@ from ._mapped import calls as _calls
 from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
 from .errors import PidPbcError
+from .gains import det_floor
 from .robot import _gauss_legendre_01, symmetrize_upper
 
 if TYPE_CHECKING:
@@ -207,7 +208,7 @@ class SignalBatch:
             return tau
         out = self._kernel(True, at_law=True)
         tau = out[0].copy()
-        floor = law.SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** m  # that of PIDPBC.check_det
+        floor = det_floor(ctrl.gains.ke, m)  # that of PIDPBC.check_det
         tau[~(np.abs(out[1]) > floor)] = np.nan  # also catches NaN
         return tau
 

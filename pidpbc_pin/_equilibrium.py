@@ -49,14 +49,19 @@ start can be missed (more ``starts`` narrow the grid).
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ._lazy import LazyModule
 from .robot import SCALE_FLOOR, Robot
+
+#: scipy.optimize costs about 0.5 s to import: loaded on the first root find only, so that
+#: building a controller at a given q* does not pay for it
+optimize = LazyModule("scipy.optimize")
 
 #: Relative tolerance on |grad V_u(q_u*)| for an assignable equilibrium (Prop. 2, eq. (25)
 #: [nabvu1]).
@@ -103,13 +108,7 @@ _PENDULUM_WORDS = {
     "degenerate": "singular Hessian",
     "flat": "V_u constant",
 }
-_OTHER_WORDS = {
-    "minimum": "stable",
-    "maximum": "unstable",
-    "saddle": "unstable",
-    "degenerate": "singular Hessian",
-    "flat": "V_u constant",
-}
+_OTHER_WORDS = {**_PENDULUM_WORDS, "minimum": "stable", "maximum": "unstable"}
 
 
 @dataclass(frozen=True)
@@ -224,31 +223,27 @@ class _Problem:
 
     def solve(self, x0: FloatArray, tol_abs: float, xtol: float) -> FloatArray | None:
         """A root from x0 (hybr, else Levenberg-Marquardt then hybr), or None."""
-        # scipy.optimize costs about 0.5 s to import: loaded on the first root find only, so
-        # that building a controller at a given q* does not pay for it
-        from scipy.optimize import least_squares, root
-
-        x = self._hybr(root, x0, xtol)
+        x = self._hybr(x0, xtol)
         if x is not None and self.residual(x) <= tol_abs:
             return x
         try:
-            ls = least_squares(
+            ls = optimize.least_squares(
                 self.fun, x0, jac=self.jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
             )
         # a ValueError also stands for a step to a non-finite q (ConfigurationError)
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
-        if not np.all(np.isfinite(ls.x)):
+        x_ls = np.asarray(ls.x, dtype=float)
+        if not np.all(np.isfinite(x_ls)):
             return None
-        x = self._hybr(root, np.asarray(ls.x, dtype=float), xtol)
-        if x is not None and self.residual(x) <= tol_abs:
-            return x
-        x = np.asarray(ls.x, dtype=float)
-        return x if self.residual(x) <= tol_abs else None
+        for x in (self._hybr(x_ls, xtol), x_ls):
+            if x is not None and self.residual(x) <= tol_abs:
+                return x
+        return None
 
-    def _hybr(self, root: Callable[..., Any], x0: FloatArray, xtol: float) -> FloatArray | None:
+    def _hybr(self, x0: FloatArray, xtol: float) -> FloatArray | None:
         try:
-            sol = root(self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol})
+            sol = optimize.root(self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol})
         # a ValueError also stands for a step to a non-finite q (ConfigurationError)
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
@@ -264,11 +259,9 @@ def _starts(
     k = int(math.floor(starts ** (1.0 / s) + 1e-9)) if s else 0
     if k >= GRID_MIN_POINTS:
         axes = [
-            np.linspace(a, b, k, endpoint=not bool(p))
-            for a, b, p in zip(lo, hi, periodic, strict=True)
+            np.linspace(a, b, k, endpoint=not p) for a, b, p in zip(lo, hi, periodic, strict=True)
         ]
-        mesh = np.meshgrid(*axes, indexing="ij")
-        return np.stack([g.reshape(-1) for g in mesh], axis=1), "grid"
+        return np.array(list(itertools.product(*axes))), "grid"
     rng = np.random.default_rng(seed)
     strata = np.stack([rng.permutation(starts) for _ in range(s)], axis=1)
     u = (strata + rng.uniform(size=(starts, s))) / starts
@@ -291,10 +284,9 @@ def _periodic(robot: Robot) -> list[bool]:
     ]
 
 
-def _into_limits(
-    robot: Robot, q_u: FloatArray, lo: FloatArray, hi: FloatArray
-) -> FloatArray | None:
+def _into_limits(robot: Robot, q_u: FloatArray) -> FloatArray | None:
     """Step 4 of the module docstring: q_u wrapped into the limits, or None."""
+    lo, hi = robot.position_limits()
     out = q_u.copy()
     for i, (kind, periodic) in enumerate(zip(robot.joint_kinds, _periodic(robot), strict=False)):
         if periodic:
@@ -320,11 +312,9 @@ def _within(robot: Robot, q_u: FloatArray) -> bool:
 
 def _distance(robot: Robot, a: FloatArray, b: FloatArray) -> float:
     """Largest coordinate difference, modulo 2 pi on angles without limits."""
-    d = np.abs(a - b)
-    for i, periodic in enumerate(_periodic(robot)):
-        if periodic:
-            d[i] = abs(math.remainder(float(a[i] - b[i]), _TWO_PI))
-    return float(d.max()) if d.size else 0.0
+    d = a - b
+    d = np.abs(np.where(_periodic(robot), d - _TWO_PI * np.round(d / _TWO_PI), d))
+    return float(d.max(initial=0.0))
 
 
 def _pendulum(robot: Robot, free: IntArray) -> bool:
@@ -372,12 +362,10 @@ def search(
     """
     s = robot.s
     q_a = np.array(q_a, dtype=float)
-    lo_d, hi_d = robot.default_domain()
-    lo_l, hi_l = robot.position_limits()
-    lo, hi = lo_d[:s], hi_d[:s]
     periodic = np.array(_periodic(robot), dtype=bool)
-    lo = np.where(periodic, -math.pi, lo)
-    hi = np.where(periodic, math.pi, hi)
+    lo_d, hi_d = robot.default_domain()
+    lo, hi = np.where(periodic, -math.pi, lo_d[:s]), np.where(periodic, math.pi, hi_d[:s])
+    lo_l, hi_l = robot.position_limits()
     points, method = _starts(lo, hi, periodic, starts, seed)
     grads = np.array([robot.potential_gradient(np.concatenate([p, q_a]))[:s] for p in points])
     hess = np.array([robot.potential_hessian(np.concatenate([p, q_a]))[:s, :s] for p in points])
@@ -402,7 +390,7 @@ def search(
             continue
         q_u = reference.copy()
         q_u[free] = x
-        q_u_in = _into_limits(robot, q_u, lo_l[:s], hi_l[:s])
+        q_u_in = _into_limits(robot, q_u)
         if q_u_in is None:
             continue
         res = problem.residual(q_u_in[free])
@@ -454,13 +442,11 @@ def nearest(
     free = np.setdiff1d(np.arange(s), flat)
     target = guess[:s]
     candidates: list[FloatArray] = []
+    periodic = np.array(_periodic(robot), dtype=bool)
     for r in found.roots:
         q_u = np.array(r.q_u, dtype=float)
         q_u[flat] = target[flat]
-        for i, periodic in enumerate(_periodic(robot)):
-            if periodic:
-                q_u[i] += _TWO_PI * round((target[i] - q_u[i]) / _TWO_PI)
-        candidates.append(q_u)
+        candidates.append(q_u + periodic * _TWO_PI * np.round((target - q_u) / _TWO_PI))
     if free.size:
         problem = _Problem(robot, guess, free)
         x = problem.solve(target[free], tol_abs, xtol)

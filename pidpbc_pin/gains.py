@@ -27,7 +27,7 @@ import numpy as np
 
 from . import validation
 from ._pidpbc_like import GainsLike, PidPbcLike
-from .errors import ConfigurationError, GainError, GainWarning, PidPbcError
+from .errors import GainError, GainWarning, PidPbcError
 from .law import SINGULAR_GAIN_TOLERANCE
 from .protocols import DomainLike, FloatArray, SeedLike
 from .reports import AssumptionResult, CheckReport
@@ -40,6 +40,7 @@ __all__ = [
     "VD_RTOL",
     "GainReport",
     "check_gains",
+    "det_floor",
     "require_well_posed",
     "warn_if_not_stabilising",
 ]
@@ -101,12 +102,9 @@ def check_gains(
     seed = validation.seed(seed)
     box = validation.domain(robot, domain, centre=ctrl.q_star)
     qs = np.random.default_rng(seed).uniform(box[0], box[1], size=(samples, robot.n))
-    results = [_a5(ctrl, qs)]
-    if ctrl.derivative == "filtered":
-        results.append(_filter(ctrl, qs))
-    results += [_a7(ctrl, qs), _lemma1(ctrl.gains)]
+    filtered = [_filter(ctrl, qs)] if ctrl.derivative == "filtered" else []
     return GainReport(
-        results=tuple(results),
+        results=(_a5(ctrl, qs), *filtered, _a7(ctrl, qs), _lemma1(ctrl.gains)),
         samples=len(qs),
         seed=seed,
         domain=box,
@@ -116,6 +114,13 @@ def check_gains(
     )
 
 
+def det_floor(ke: float, m: int) -> float:
+    """:math:`|\\det K|` at or under which the exact-derivative law counts as singular (A5
+    fails at that state, eq. (15) [bark0]): :data:`~pidpbc_pin.law.SINGULAR_GAIN_TOLERANCE`
+    :math:`|k_e|^m`."""
+    return SINGULAR_GAIN_TOLERANCE * abs(ke) ** m
+
+
 def require_well_posed(ctrl: PidPbcLike) -> None:
     """Step 4 of the construction of :class:`~pidpbc_pin.PIDPBC`: K(q_u*) invertible (A5 at
     the equilibrium, |det K| above :data:`~pidpbc_pin.law.SINGULAR_GAIN_TOLERANCE` |k_e|^m)
@@ -123,7 +128,7 @@ def require_well_posed(ctrl: PidPbcLike) -> None:
     if ctrl.derivative != "exact":
         return
     detK = ctrl.det_gain(ctrl.q_star)
-    if abs(detK) <= SINGULAR_GAIN_TOLERANCE * abs(ctrl.gains.ke) ** ctrl.robot.m:
+    if abs(detK) <= det_floor(ctrl.gains.ke, ctrl.robot.m):
         raise GainError(
             f"det K(q_u*) = {detK:.3g}: the gains make the control law singular at the "
             "equilibrium (A5 fails); change ke, ka, ku or KD"
@@ -148,22 +153,19 @@ def warn_if_not_stabilising(ctrl: PidPbcLike) -> None:
         margin = abs(ctrl.det_gain(ctrl.q_star)) / abs(ctrl.gains.ke) ** ctrl.robot.m
         if not margin > A5_MARGIN:
             reasons.append(("A5", f"|det K(q_u*)|/|ke|^m = {margin:.3g} <= {A5_MARGIN:g}"))
-    w_md, md_ratio = _spectrum(ctrl.desired_inertia(ctrl.q_star))
+    w_md, md_ratio = spectrum(ctrl.desired_inertia(ctrl.q_star))
     if not md_ratio > 0:
         reasons.append(("A7", f"M_d(q*) has the eigenvalue {w_md[0]:.4g} <= 0"))
-    w_h, h_ratio = _spectrum(_vd_hessian(ctrl))
+    w_h, h_ratio = spectrum(vd_hessian_of(ctrl))
     if not h_ratio > HESSIAN_RTOL:
         why = f"the Hessian of V_d at q* has the eigenvalue {w_h[0]:.4g}: q* is not an isolated"
         reasons.append(("A7", why + " minimum of V_d"))
-    pole = None
-    try:
-        poles = ctrl.poles()
+    try:  # a 0 joins the poles: it is never in the right half plane
+        poles = np.append(ctrl.poles(), 0.0)
     except (PidPbcError, np.linalg.LinAlgError):  # no linearisation: nothing to add
-        poles = np.zeros(0, dtype=complex)
-    if poles.size:
-        top = complex(poles[int(np.argmax(poles.real))])
-        if top.real > RHP_POLE_RTOL * max(1.0, float(np.abs(poles).max())):
-            pole = top
+        poles = np.zeros(1, dtype=complex)
+    top = complex(poles[int(np.argmax(poles.real))])
+    pole = top if top.real > RHP_POLE_RTOL * max(1.0, float(np.abs(poles).max())) else None
     if reasons or pole is not None:
         warnings.warn(
             GainWarning([a for a, _ in reasons], [r for _, r in reasons], pole, repr(ctrl)),
@@ -182,11 +184,9 @@ def _a5(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     )
     if not same_sign:
         msg += "; det K changes sign, so it crosses 0 inside the domain"
+    holds = ctrl.derivative == "filtered" or (same_sign and margin > A5_MARGIN)
     if ctrl.derivative == "filtered":
         msg += " (not needed by the filtered derivative, which inverts no K; see 'filter')"
-        holds = True
-    else:
-        holds = same_sign and margin > A5_MARGIN
     worst = qs[int(np.argmin(np.abs(dets)))]
     return AssumptionResult(
         "A5", "det K(q_u) != 0 (well-posedness)", holds, margin, A5_MARGIN, worst, msg, sense=">="
@@ -196,17 +196,10 @@ def _a5(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
 def _filter(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     """The fast mode of the approximate differentiator decays: with e = y_d - z2,
     de/dt = -(b I + (a/k_e)(K(q_u) - k_e I)) e + (slow terms)."""
-    g, m = ctrl.gains, ctrl.robot.m
+    g, eye = ctrl.gains, np.eye(ctrl.robot.m)
     a, b = ctrl.filter_a, ctrl.filter_b
-    eye = np.eye(m)
-    lam = np.array(
-        [
-            np.linalg.eigvals(
-                b * eye + (a / g.ke) * (ctrl.nonlinear_gain(q) - g.ke * eye)
-            ).real.min()
-            for q in qs
-        ]
-    )
+    K = np.array([ctrl.nonlinear_gain(q) for q in qs])
+    lam = np.linalg.eigvals(b * eye + (a / g.ke) * (K - g.ke * eye)).real.min(axis=1)
     margin = float(lam.min() / b)
     return AssumptionResult(
         "filter",
@@ -222,28 +215,37 @@ def _filter(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     )
 
 
-def _spectrum(mat: FloatArray) -> tuple[FloatArray, float]:
+def spectrum(mat: FloatArray) -> tuple[FloatArray, float]:
     """Eigenvalues of a symmetric matrix, ascending, and the smallest over the largest modulus
     (at least :data:`~pidpbc_pin.robot.SCALE_FLOOR`)."""
     w = np.linalg.eigvalsh(mat).astype(float)
     return w, float(w[0] / max(abs(w[-1]), SCALE_FLOOR))
 
 
-def _vd_hessian(ctrl: PidPbcLike) -> FloatArray:
-    """Hessian of V_d at q*: k_e k_u grad^2 V_u(q_u*) (+) 0 + J^T K_I J with J = Gamma(q_u*)."""
-    robot, g, s = ctrl.robot, ctrl.gains, ctrl.robot.s
-    J = g.output_matrix(robot.coupling_matrix(ctrl.q_star))
-    H = J.T @ ctrl.KI @ J
-    H[:s, :s] += g.ke * g.ku * robot.potential_hessian(ctrl.q_star)[:s, :s]
+def vd_hessian(g: GainsLike, KI: FloatArray, X: FloatArray, Hu: FloatArray) -> FloatArray:
+    """Hessian of V_d (eq. (34) [vdph]) at q*: :math:`k_e k_u \\nabla^2 V_u(q_u^\\star) \\oplus 0
+    + J^\\top K_I J` with :math:`J = \\Gamma(q_u^\\star)` of ``g.output_matrix(X)``, from
+    X = m_aa^-1 m_au(q_u*) (m, s) and Hu = Hess V_u(q_u*) (s, s)."""
+    s = Hu.shape[0]
+    J = g.output_matrix(X)
+    H = J.T @ KI @ J
+    H[:s, :s] += g.ke * g.ku * Hu
     return H
+
+
+def vd_hessian_of(ctrl: PidPbcLike) -> FloatArray:
+    """:func:`vd_hessian` of a controller at its q*."""
+    robot, q, s = ctrl.robot, ctrl.q_star, ctrl.robot.s
+    Hu = robot.potential_hessian(q)[:s, :s]
+    return vd_hessian(ctrl.gains, ctrl.KI, robot.coupling_matrix(q), Hu)
 
 
 def _a7(ctrl: PidPbcLike, qs: FloatArray) -> AssumptionResult:
     """A7: M_d(q_u) > 0 on the samples and V_d with an isolated minimum at q* (Hessian
     positive definite); V_d(q) < V_d(q*) on a sample makes the minimum only local."""
-    ratios_a = np.array([_spectrum(ctrl.desired_inertia(q))[1] for q in qs])
+    ratios_a = np.array([spectrum(ctrl.desired_inertia(q))[1] for q in qs])
     md_ok = bool(ratios_a.min() > 0)
-    wH, hess_ratio = _spectrum(_vd_hessian(ctrl))
+    wH, hess_ratio = spectrum(vd_hessian_of(ctrl))
     hess_ok = bool(hess_ratio > HESSIAN_RTOL)
     Vd_star = ctrl.desired_potential(ctrl.q_star)
     Vd = np.array([ctrl.desired_potential(q) for q in qs])
@@ -305,14 +307,6 @@ class GainReport(CheckReport):
 
     controller: str
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        if not isinstance(self.controller, str):
-            raise ConfigurationError(
-                "GainReport(controller=...) must be a str, got "
-                f"{type(self.controller).__name__} {self.controller!r:.60}"
-            )
-
     @property
     def lyapunov_stable(self) -> bool:
         """A5 and A7 hold on the samples: Prop. 3 gives a stable equilibrium."""
@@ -334,7 +328,7 @@ class GainReport(CheckReport):
         return (
             "lyapunov_stable",
             ok,
-            (f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}."),
+            f"A5 and A7 (Prop. 3, Lyapunov stability): {'yes' if ok else 'no'}.",
         )
 
     def _extra_dict(self) -> dict[str, object]:

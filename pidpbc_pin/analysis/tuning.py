@@ -46,17 +46,15 @@ from ..protocols import SeedLike
 from ..reports import Result, domain_text, evidence
 from ..robot import Robot
 from ..simulation import Controller, Solver, simulate
+from ._box import face_samples, first_crossing, unit_directions
 from ._types import DomainLike, fields_of
 from .region import (
     DET_MARGIN,
     RegionEstimate,
     TorqueLimitsLike,
     _Bank,
-    _boundary_samples,
-    _first_crossing,
     _hessian_ratio,
     _TorqueBank,
-    _unit_directions,
     region_of_attraction,
     torque_limit,
 )
@@ -428,7 +426,7 @@ class _Problem:
     def boundary(self) -> _Bank:
         """Samples of the domain's faces."""
         nb = max(4 * self.robot.n, self.samples // 4)
-        qb, _ = _boundary_samples(np.random.default_rng([self.seed, 1]), *self.bank_box, nb)
+        qb, _ = face_samples(np.random.default_rng([self.seed, 1]), *self.bank_box, nb)
         return _Bank(self.robot, qb, self.q_star)
 
     @functools.cached_property
@@ -446,7 +444,7 @@ class _Problem:
         """Torque along a seeded velocity ray at each of the bank's samples (with a limit)."""
         if self.limit is None:
             return None
-        ws = _unit_directions(np.random.default_rng([self.seed, 3]), self.samples, self.robot.n)
+        ws = unit_directions(np.random.default_rng([self.seed, 3]), self.samples, self.robot.n)
         return _TorqueBank(self.robot, self.bank, ws, self.cancel, self.q_star)
 
 
@@ -512,7 +510,7 @@ def _limited_region(p: _Problem, g: Gains) -> tuple[float, float]:
     c, beta, gamma = p.torque.coefficients(g, KP, KI, KD)
     ws = p.torque.ws
     kin = 0.5 * np.einsum("ki,kij,kj->k", ws, p.bank.desired_inertia(g, KD), ws)
-    alpha = _first_crossing(c, beta, gamma, p.limit)
+    alpha = first_crossing(c, beta, gamma, p.limit)
     H = np.where(np.isfinite(alpha) & (kin > 0), Vd + kin * alpha**2, np.inf)
     ct = min(c0, float(H.min()))
     Vd_star = g.ke * g.ku * p.star.Vu[0]
