@@ -40,7 +40,8 @@ lint: $(STAMP)
 	$(BIN)/mypy
 
 # The HTML documentation, warnings as errors. The notebooks are executed during the build;
-# DOCS_EXECUTE=off renders them without running them (the test suite executes them anyway).
+# DOCS_EXECUTE=off renders them without running them (the test suite executes them anyway);
+# with PIDPBC_EXECUTED_NOTEBOOKS set (CI), the notebooks the tests executed are shown as run.
 # -E: a fresh build each time, so that warnings of unchanged pages are not hidden.
 DOCS_EXECUTE ?= force
 docs: $(STAMP)

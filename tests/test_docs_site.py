@@ -1,6 +1,6 @@
 """The built documentation site works offline and reads as sentences.
 
-The HTML site (``make docs``; CI builds it before the tests) must load nothing from outside:
+The HTML site (``make docs``; CI builds it after the tests) must load nothing from outside:
 no page or stylesheet names a CDN or any external script, stylesheet, font or image, and the
 MathJax it loads is the copy in its own ``_static``. No API field renders a sentence
 fragment as "Type:" (napoleon's reading of ``text: more`` on an attribute's first line).
