@@ -152,12 +152,7 @@ class AssumptionReport(CheckReport):
                 f"{type(notes).__name__} {notes!r:.60}"
             )
         for name in ("s", "m"):
-            value = getattr(self, name)
-            if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-                raise ConfigurationError(
-                    f"AssumptionReport({name}=...) must be an integer, got "
-                    f"{type(value).__name__} {value!r:.60}"
-                )
+            validation.integer(f"AssumptionReport({name}=...)", getattr(self, name))
         for name in ("length_scale", "energy_scale"):
             validation.number(f"AssumptionReport({name}=...)", getattr(self, name), low=0.0)
 
@@ -279,29 +274,15 @@ def _ratio(num: FloatArray, den: FloatArray) -> FloatArray:
     return out
 
 
-def _sample(
-    robot: Robot, Q: FloatArray, ell: FloatArray
-) -> tuple[
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray | None,
-    FloatArray | None,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-    FloatArray,
-]:
-    """Pinocchio's quantities on a chunk of samples Q (B, n), checked finite: M, the squared
-    scaled norms of dM/dq_k (actuated k) and dm_aa/dq_k, the A6 slices of dM/dq (s > 1,
-    else None), the Hessians of V at q, (q_u, 0) and (0, q_a), grad V at (q_u, 0)."""
+def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metrics:
+    """Pinocchio's quantities on a chunk of samples Q (B, n), checked finite, reduced to the
+    per-sample residuals: M, the squared scaled norms of dM/dq_k (actuated k) and
+    dm_aa/dq_k, the A6 slices of dM/dq (s > 1), the Hessians of V at q, (q_u, 0) and
+    (0, q_a), grad V at (q_u, 0)."""
     B, n = Q.shape
     s, m = robot.s, robot.m
-    D_au: FloatArray | None = None
-    D_aau: FloatArray | None = None
     L2 = ell[:, None] * ell[None, :]
     W = L2 * L2  # weights of the squared entries of dM/dq_k in |Lambda dM/dq_k Lambda|_F^2
-    Waa = W[s:, s:]
     M = np.empty((B, n, n))
     # Of dM/dq only these enter the checks, reduced sample by sample so that the (n, n, n)
     # tensor is never stored: the squared scaled norms of dM/dq_k over the actuated k (A2)
@@ -309,40 +290,33 @@ def _sample(
     # dm_aa/dq_u, m s (s + m) numbers.
     sq_M = np.empty((B, m))
     sq_maa = np.empty((B, n))
-    if s > 1:
-        D_au = np.empty((B, m, s, s))  # D_au[b, i, j, k] = dM_{s+i, j}/dq_k, j, k < s
-        D_aau = np.empty((B, m, m, s))  # D_aau[b, i, p, k] = dM_{s+i, s+p}/dq_k, k < s
+    D_au = np.empty((B, m, s, s))  # D_au[b, i, j, k] = dM_{s+i, j}/dq_k, j, k < s
+    D_aau = np.empty((B, m, m, s))  # D_aau[b, i, p, k] = dM_{s+i, s+p}/dq_k, k < s
     H = np.empty((B, n, n))
     Hu0 = np.empty((B, s, s))
     Ha0 = np.empty((B, n, n))
     gu0 = np.empty((B, n))
     for b, q in enumerate(Q):
-        qu0 = q.copy()
-        qu0[s:] = 0.0
-        q0a = q.copy()
-        q0a[:s] = 0.0
+        qu0 = np.concatenate([q[:s], np.zeros(m)])
+        q0a = np.concatenate([np.zeros(s), q[s:]])
         M[b] = robot.mass_matrix(q)
         D = robot.mass_matrix_derivatives(q)
         # einsum with three operands runs in one pass without temporaries and without BLAS.
-        Dk = D[:, :, s:]
-        sq_M[b] = np.einsum("ij,ijk,ijk->k", W, Dk, Dk)
-        Dr = D[s:, s:, :]
-        sq_maa[b] = np.einsum("ij,ijk,ijk->k", Waa, Dr, Dr)
-        if D_au is not None and D_aau is not None:  # s > 1
+        sq_M[b] = np.einsum("ij,ijk,ijk->k", W, D[:, :, s:], D[:, :, s:])
+        sq_maa[b] = np.einsum("ij,ijk,ijk->k", W[s:, s:], D[s:, s:, :], D[s:, s:, :])
+        if s > 1:
             D_au[b] = D[s:, :s, :s]
             D_aau[b] = D[s:, s:, :s]
         # Free the (n, n, n) tensor before the next sample allocates one: reusing the block
         # avoids fresh page faults, which cost as much as the derivatives for n ~ 100.
-        del D, Dk, Dr
+        del D
         H[b] = robot.potential_hessian(q)
         Hu0[b] = robot.potential_hessian(qu0)[:s, :s]
         Ha0[b] = robot.potential_hessian(q0a)
         gu0[b] = robot.potential_gradient(qu0)
     # NaN and inf in the derivatives propagate to the squared norms.
-    finite = np.ones(B, dtype=bool)
-    for arr in (M, sq_M, sq_maa, H, Ha0, gu0, D_au, D_aau):
-        if arr is not None:  # D_au and D_aau only for s > 1
-            finite &= np.isfinite(arr.reshape(B, -1)).all(axis=1)
+    arrays = (M, sq_M, sq_maa, H, Ha0, gu0) + ((D_au, D_aau) if s > 1 else ())
+    finite = np.all([np.isfinite(a.reshape(B, -1)).all(axis=1) for a in arrays], axis=0)
     if not np.all(finite):
         bad = int(np.flatnonzero(~finite)[0])
         raise URDFError(
@@ -351,15 +325,6 @@ def _sample(
             + ": the model's inertial parameters or joint placements are not usable",
             robot.source,
         )
-    return M, sq_M, sq_maa, D_au, D_aau, H, Hu0, Ha0, gu0
-
-
-def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metrics:
-    """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n) and reduce them."""
-    B, n = Q.shape
-    s, m = robot.s, robot.m
-    L2 = ell[:, None] * ell[None, :]
-    M, sq_M, sq_maa, D_au, D_aau, H, Hu0, Ha0, gu0 = _sample(robot, Q, ell)
     Ms = M * L2
     Hs = H * L2
     Hu0s = Hu0 * L2[:s, :s]
@@ -386,7 +351,7 @@ def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metri
     maa = Ms[:, s:, s:]
     mau = Ms[:, s:, :s]
     # A6: J[b, i, j, k] = d Gam~_ij / d q~_uk = m_aa^-1 (dm_au/dq_k - dm_aa/dq_k Gam).
-    if D_au is not None and D_aau is not None:  # s > 1
+    if s > 1:
         la, lu = ell[s:], ell[:s]
         D_au = D_au * (la[:, None, None] * lu[None, :, None] * lu[None, None, :])
         D_aau = D_aau * (la[:, None, None] * la[None, :, None] * lu[None, None, :])
@@ -552,16 +517,14 @@ def check_assumptions(
     chunk = max(1, CHUNK_BYTES // (8 * (m * s * (s + m) + 4 * n * n + 2 * n)))
     met = _concat([_evaluate(robot, Q[i : i + chunk], ell, e0) for i in range(0, samples, chunk)])
 
-    names = robot.coordinate_names
-    N = samples
     results = [
         _a1(robot, tol),
-        _a2(robot, met, Q, N, L, tol),
-        _a3(robot, met, Q, N, L, tol),
-        _a4(robot, met, Q, names, s, N, ell, e0, tol),
-        _a6(met, Q, names, s, N, tol),
-        _a8(met, Q, s, N, tol),
-        _a9(robot, met, Q, N, ell, e0),
+        _dependence("A2", robot, met.r2, met.k2, Q, L, tol),
+        _dependence("A3", robot, met.r3, met.k3, Q, L, tol),
+        _a4(robot, met, Q, ell, e0, tol),
+        _a6(robot, met, Q, tol),
+        _a8(robot, met, Q, tol),
+        _a9(robot, met, Q, ell, e0),
     ]
     report = AssumptionReport(
         results=tuple(results),
@@ -569,7 +532,7 @@ def check_assumptions(
         seed=seed,
         domain=(lo, hi),
         robot_name=robot.name,
-        coordinate_names=tuple(names),
+        coordinate_names=tuple(robot.coordinate_names),
         s=s,
         m=m,
         length_scale=L,
@@ -587,12 +550,6 @@ def check_assumptions(
     return report
 
 
-def _frozen(q: ArrayLike) -> FloatArray:
-    q = np.array(q, dtype=float)
-    q.setflags(write=False)
-    return q
-
-
 def _result(
     name: str,
     holds: bool,
@@ -603,90 +560,81 @@ def _result(
     sense: str = "<=",
     structural: bool = False,
 ) -> AssumptionResult:
+    if worst is not None:
+        worst = np.array(worst, dtype=float)
+        worst.setflags(write=False)
     return AssumptionResult(
         name=name,
         description=_DESCRIPTIONS[name],
         holds=bool(holds),
         residual=float(residual),
         tolerance=float(tol),
-        worst_q=None if worst is None else _frozen(worst),
+        worst_q=worst,
         message=message,
         sense=sense,
         structural=structural,
     )
 
 
-def _a1(robot: Robot, tol: float = TOL_EXACT) -> AssumptionResult:
-    return _result(
+def _structural(name: str, tol: float, message: str) -> AssumptionResult:
+    """An assumption that holds by the robot's structure alone (residual 0)."""
+    return _result(name, True, 0.0, tol, None, f"structural: {message}", structural=True)
+
+
+def _a1(robot: Robot, tol: float) -> AssumptionResult:
+    return _structural(
         "A1",
-        True,
-        0.0,
         tol,
-        None,
-        f"structural: all {robot.n} coordinates are one-DOF joint coordinates and each of "
-        f"the {robot.m} actuators acts on its own joint, so G = [0_{robot.s}x{robot.m}; "
-        f"I_{robot.m}] in the order (q_u, q_a)",
-        structural=True,
+        f"all {robot.n} coordinates are one-DOF joint coordinates and each of the {robot.m} "
+        f"actuators acts on its own joint, so G = [0_{robot.s}x{robot.m}; I_{robot.m}] in "
+        "the order (q_u, q_a)",
     )
 
 
-def _unit(robot: Robot, i: int, L: float) -> str:
-    return f"per L = {L:.3g} m" if robot.joint_kinds[i] == "prismatic" else "per rad"
+#: The messages of A2 and A3 when they hold and when they fail.
+_DEPENDENCE_MESSAGES = {
+    "A2": (
+        "M does not depend on q_a: max |dM/dq_a|/|M| = {r:.3g} on {N} samples",
+        "M depends on actuated {k!r}: |dM/dq_{k}|/|M| = {r:.3g} {unit} at the worst sample",
+    ),
+    "A3": (
+        "m_aa is constant: max |dm_aa/dq|/|m_aa| = {r:.3g} on {N} samples",
+        "m_aa varies with {k!r}: |dm_aa/dq_{k}|/|m_aa| = {r:.3g} {unit} at the worst sample",
+    ),
+}
 
 
-def _a2(
-    robot: Robot, met: _Metrics, Q: FloatArray, N: int, L: float, tol: float = TOL_EXACT
+def _dependence(
+    name: str,
+    robot: Robot,
+    residuals: FloatArray,
+    worst_k: IntArray,
+    Q: FloatArray,
+    L: float,
+    tol: float,
 ) -> AssumptionResult:
-    b = int(np.argmax(met.r2))
-    r = float(met.r2[b])
-    ki = int(met.k2[b])
+    """A2 or A3 from the per-sample residuals and the coordinate k of each (the worst
+    sample's k and its unit named when the assumption fails)."""
+    holds, fails = _DEPENDENCE_MESSAGES[name]
+    b = int(np.argmax(residuals))
+    r = float(residuals[b])
+    ki = int(worst_k[b])
+    unit = f"per L = {L:.3g} m" if robot.joint_kinds[ki] == "prismatic" else "per rad"
     k = robot.coordinate_names[ki]
-    if r <= tol:
-        msg = f"M does not depend on q_a: max |dM/dq_a|/|M| = {r:.3g} on {N} samples"
-    else:
-        msg = (
-            f"M depends on actuated {k!r}: |dM/dq_{k}|/|M| = {r:.3g} {_unit(robot, ki, L)} "
-            "at the worst sample"
-        )
-    return _result("A2", r <= tol, r, tol, Q[b], msg)
-
-
-def _a3(
-    robot: Robot, met: _Metrics, Q: FloatArray, N: int, L: float, tol: float = TOL_EXACT
-) -> AssumptionResult:
-    b = int(np.argmax(met.r3))
-    r = float(met.r3[b])
-    ki = int(met.k3[b])
-    k = robot.coordinate_names[ki]
-    if r <= tol:
-        msg = f"m_aa is constant: max |dm_aa/dq|/|m_aa| = {r:.3g} on {N} samples"
-    else:
-        msg = (
-            f"m_aa varies with {k!r}: |dm_aa/dq_{k}|/|m_aa| = {r:.3g} "
-            f"{_unit(robot, ki, L)} at the worst sample"
-        )
-    return _result("A3", r <= tol, r, tol, Q[b], msg)
+    msg = holds.format(r=r, N=len(Q)) if r <= tol else fails.format(r=r, k=k, unit=unit)
+    return _result(name, r <= tol, r, tol, Q[b], msg)
 
 
 def _a4(
-    robot: Robot,
-    met: _Metrics,
-    Q: FloatArray,
-    names: tuple[str, ...],
-    s: int,
-    N: int,
-    ell: FloatArray,
-    e0: float,
-    tol: float = TOL_EXACT,
+    robot: Robot, met: _Metrics, Q: FloatArray, ell: FloatArray, e0: float, tol: float
 ) -> AssumptionResult:
+    names, s = robot.coordinate_names, robot.s
     b = int(np.argmax(met.r4))
     r_cross = float(met.r4[b])
     unlimited = _unlimited(robot)
-    k = np.array([robot.springs[c].stiffness if c in robot.springs else 0.0 for c in names])
-    sliders = [
-        i for i in range(s) if robot.joint_kinds[i] == "prismatic" and unlimited[i] and k[i] == 0.0
-    ]
-    negative = [i for i in range(s) if unlimited[i] and k[i] < 0.0]
+    k = robot.spring_stiffness
+    free = [i for i in range(s) if unlimited[i]]
+    sliders = [i for i in free if robot.joint_kinds[i] == "prismatic" and k[i] == 0.0]
     r_b, worst_b, why_b, structural_b = 0.0, None, "", False
     if sliders:
         sl = met.slope[:, sliders]
@@ -694,83 +642,70 @@ def _a4(
         r_b = float(sl[bb, jj])
         if r_b > tol:
             i = sliders[int(jj)]
-            worst_b = Q[bb].copy()
-            worst_b[s:] = 0.0
+            worst_b = np.concatenate([Q[bb, :s], np.zeros(robot.m)])
             why_b = (
                 f"V_u is unbounded below along the unactuated prismatic {names[i]!r} "
                 f"(no limits, no spring): dV/dq = {robot.potential_gradient(worst_b)[i]:.3g}"
                 f" N along a line where V_u is affine"
             )
-    for i in negative:
+    for i in (i for i in free if k[i] < 0.0):
         kk = abs(float(k[i])) * ell[i] ** 2
-        r_neg = kk / (kk + e0)
-        if r_neg > r_b:
-            r_b, worst_b, structural_b = r_neg, None, True
+        if kk / (kk + e0) > r_b:
+            r_b, worst_b, structural_b = kk / (kk + e0), None, True
             why_b = (
                 f"V_u is unbounded below: negative spring k = {float(k[i]):.3g} on the "
                 f"unactuated {names[i]!r}, which has no limits"
             )
     holds = r_cross <= tol and r_b <= tol
-    parts = []
-    if r_cross > tol:
-        parts.append(
-            f"V does not split as V_a + V_u: |d2V/dq_u dq_a|/(|H| + E0) = "
-            f"{r_cross:.3g} at the worst sample"
-        )
-    if r_b > tol:
-        parts.append(why_b)
     if holds:
         checked = ", ".join(repr(names[i]) for i in sliders) or "none"
         msg = (
-            f"max cross Hessian |d2V/dq_u dq_a|/(|H| + E0) = {r_cross:.3g} on {N} samples; "
-            f"V_u bounded below (free unactuated sliders checked: {checked})"
+            f"max cross Hessian |d2V/dq_u dq_a|/(|H| + E0) = {r_cross:.3g} on {len(Q)} "
+            f"samples; V_u bounded below (free unactuated sliders checked: {checked})"
         )
     else:
-        msg = "; ".join(parts)
+        cross = (
+            f"V does not split as V_a + V_u: |d2V/dq_u dq_a|/(|H| + E0) = {r_cross:.3g} at "
+            "the worst sample"
+        )
+        msg = "; ".join(([cross] if r_cross > tol else []) + ([why_b] if r_b > tol else []))
     if r_b > r_cross:
         return _result("A4", holds, r_b, tol, worst_b, msg, structural=structural_b)
-    return _result("A4", holds, max(r_cross, r_b), tol, Q[b], msg)
+    return _result("A4", holds, r_cross, tol, Q[b], msg)
 
 
-def _a6(
-    met: _Metrics, Q: FloatArray, names: tuple[str, ...], s: int, N: int, tol: float = TOL_EXACT
-) -> AssumptionResult:
+def _a6(robot: Robot, met: _Metrics, Q: FloatArray, tol: float) -> AssumptionResult:
+    s = robot.s
     if s == 1:
-        return _result(
+        return _structural(
             "A6",
-            True,
-            0.0,
             tol,
-            None,
-            "structural: s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is "
-            "1 x 1, hence symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
-            structural=True,
+            "s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is 1 x 1, hence "
+            "symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
         )
     b = int(np.argmax(met.r6))
     r = float(met.r6[b])
-    row = names[s + int(met.i6[b])]
     if r <= tol:
         msg = (
             f"Jacobians of the rows of m_aa^-1 m_au w.r.t. q_u are symmetric: max "
-            f"asymmetry {r:.3g} on {N} samples"
+            f"asymmetry {r:.3g} on {len(Q)} samples"
         )
     else:
         msg = (
-            f"row {row!r} of m_aa^-1 m_au is not a gradient field: |J - J^T|/(|J| + "
-            f"|row|) = {r:.3g} at the worst sample"
+            f"row {robot.coordinate_names[s + int(met.i6[b])]!r} of m_aa^-1 m_au is not a "
+            f"gradient field: |J - J^T|/(|J| + |row|) = {r:.3g} at the worst sample"
         )
     return _result("A6", r <= tol, r, tol, Q[b], msg)
 
 
-def _a8(met: _Metrics, Q: FloatArray, s: int, N: int, tol: float = TOL_EXACT) -> AssumptionResult:
+def _a8(robot: Robot, met: _Metrics, Q: FloatArray, tol: float) -> AssumptionResult:
     b = int(np.argmax(met.r8))
     r = float(met.r8[b])
-    worst = Q[b].copy()
-    worst[:s] = 0.0
     if r <= tol:
-        msg = f"V_a is affine: max |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} on {N} samples"
+        msg = f"V_a is affine: max |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} on {len(Q)} samples"
     else:
         msg = f"V_a is not affine: |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} at the worst sample"
+    worst = np.concatenate([np.zeros(robot.s), Q[b, robot.s :]])
     return _result("A8", r <= tol, r, tol, worst, msg)
 
 
@@ -780,32 +715,21 @@ def _scaled_mau(robot: Robot, q: FloatArray, ell: FloatArray) -> FloatArray:
     return M[s:, :s] * (ell[s:, None] * ell[None, :s])
 
 
-def _locate_rank_drop(
-    robot: Robot,
-    qa: FloatArray,
-    qb: FloatArray,
-    ell: FloatArray,
-    steps: int = BISECTION_STEPS,
-) -> FloatArray:
-    """Bisect det m~_au along the segment [qa, qb], whose end points have opposite signs."""
+def _locate_rank_drop(robot: Robot, qa: FloatArray, qb: FloatArray, ell: FloatArray) -> FloatArray:
+    """Bisect det m~_au along the segment [qa, qb], whose end points have opposite signs
+    (:data:`BISECTION_STEPS` halvings, or until det is exactly 0)."""
     sa = np.sign(np.linalg.det(_scaled_mau(robot, qa, ell)))
     ta, tb = 0.0, 1.0
-    for _ in range(steps):
+    for _ in range(BISECTION_STEPS):
         tm = 0.5 * (ta + tb)
         sm = np.sign(np.linalg.det(_scaled_mau(robot, qa + tm * (qb - qa), ell)))
         if sm == 0.0:
-            ta = tb = tm
-            break
-        if sm == sa:
-            ta = tm
-        else:
-            tb = tm
+            return qa + tm * (qb - qa)
+        ta, tb = (tm, tb) if sm == sa else (ta, tm)
     return qa + 0.5 * (ta + tb) * (qb - qa)
 
 
-def _a9(
-    robot: Robot, met: _Metrics, Q: FloatArray, N: int, ell: FloatArray, e0: float
-) -> AssumptionResult:
+def _a9(robot: Robot, met: _Metrics, Q: FloatArray, ell: FloatArray, e0: float) -> AssumptionResult:
     s, m = robot.s, robot.m
     # Injectivity margin of grad V_u from the Hessian of V_u at (q_u, 0).
     scale = float(np.max(np.maximum(np.abs(met.lam_min), np.abs(met.lam_max)))) + e0
@@ -816,9 +740,7 @@ def _a9(
     else:
         sign, margins = "negative", -met.lam_max
     mu = float(max(pos, neg) / scale) if scale > 0.0 else 0.0
-    b_mu = int(np.argmin(margins))
-    worst_mu = Q[b_mu].copy()
-    worst_mu[s:] = 0.0
+    worst_mu = np.concatenate([Q[int(np.argmin(margins)), :s], np.zeros(m)])
     inj_ok = mu >= TOL_RANK
     if inj_ok:
         inj_msg = (
@@ -861,10 +783,8 @@ def _a9(
         else:
             rank_msg = f"m_au loses rank: sigma_min / max sigma_max = {rho:.3g} at a sample"
         rank_ok = rho >= TOL_RANK
-    if rank_ok and inj_ok:
-        msg = f"{rank_msg}; {inj_msg}"
-    elif not rank_ok and not inj_ok:
-        msg = f"both parts fail: {rank_msg}; {inj_msg}"
+    if rank_ok == inj_ok:
+        msg = f"{'' if rank_ok else 'both parts fail: '}{rank_msg}; {inj_msg}"
     elif not rank_ok:
         msg = f"rank part fails: {rank_msg} (injectivity: {inj_msg})"
     else:

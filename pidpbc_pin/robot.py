@@ -32,24 +32,22 @@ import functools
 import math
 import os
 import types
-import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from . import _meshes, _urdf, validation
+from . import _loading, _meshes, _urdf, validation
 from ._lazy import lazy_type
+from ._loading import PINOCCHIO_NO_LIMIT, joint_ids
 from ._urdf import INERTIA_RTOL
 from .errors import (
     ActuationError,
     ConfigurationError,
     ControlUnavailable,
-    MeshNotFoundWarning,
     URDFError,
 )
 from .protocols import FloatArray, IntArray
@@ -85,10 +83,6 @@ DEFAULT_PRISMATIC_SPAN = 1.0
 #: (URDF exporters write 1e16, 3.4e38 or 1e30 for an unlimited joint).
 NO_LIMIT = 1e3
 
-#: Effort and velocity limits of the ``pinocchio.Model`` at or beyond this are Pinocchio's
-#: "no limit" (its default is the largest float64).
-PINOCCHIO_NO_LIMIT = 1e300
-
 #: Relative threshold on the smallest eigenvalue of M(q) (relative to its largest diagonal
 #: entry) under which the inertia matrix counts as singular when a robot is built.
 MASS_MATRIX_RTOL = 1e-10
@@ -122,11 +116,6 @@ def symmetrize_upper(upper: ArrayLike) -> FloatArray:
     """
     up = np.asarray(upper)
     return np.triu(up) + np.swapaxes(np.triu(up, 1), -1, -2)
-
-
-def joint_ids(model: pin.Model) -> dict[str, int]:
-    """Joint name -> Pinocchio joint id of a model's joints (the universe, id 0, left out)."""
-    return {model.names[j]: j for j in range(1, model.njoints)}
 
 
 @dataclass(frozen=True)
@@ -180,24 +169,6 @@ def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
 
 
-def _check_actuated_names(actuated: object) -> list[str]:
-    """``actuated`` as a list of joint names: one name or a sequence of names."""
-    if isinstance(actuated, str):
-        return [actuated]
-    if isinstance(actuated, (bytes, Mapping)) or not isinstance(actuated, Iterable):
-        raise ActuationError(
-            "actuated must be a joint name or a sequence of joint names, got "
-            f"{type(actuated).__name__}: {actuated!r:.80}"
-        )
-    names = list(actuated)
-    for i, j in enumerate(names):
-        if not isinstance(j, str):
-            raise ActuationError(
-                f"actuated[{i}] must be a joint name (str), got {type(j).__name__}: {j!r:.80}"
-            )
-    return names
-
-
 def _check_gravity(gravity: object) -> FloatArray:
     try:
         g = np.asarray(gravity, dtype=float).reshape(-1)
@@ -214,143 +185,14 @@ def _check_spring(jname: str, spec: object) -> Spring:
     """A :class:`Spring` from k, (k,), (k, rest) or a Spring, each number real and finite."""
     if isinstance(spec, Spring):
         parts: tuple[object, ...] = (spec.stiffness, spec.rest)
-    elif isinstance(spec, (tuple, list, np.ndarray)):
-        parts = tuple(spec)
     else:
-        parts = (spec,)
-    numbers = [
-        x
-        for x in parts
-        if isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
-    ]
-    ok = 1 <= len(parts) <= 2 and len(numbers) == len(parts)
-    if ok:
-        sp = Spring(*(float(x) for x in numbers))
-        ok = math.isfinite(sp.stiffness) and math.isfinite(sp.rest)
-    if not ok:
-        raise ConfigurationError(
-            f"springs[{jname!r}] must be a finite stiffness k [N/m or N m/rad] or a pair "
-            f"(k, rest), got {spec!r:.80}"
-        )
-    return sp
-
-
-#: Pinocchio joint types of the class, by kind: one-DOF revolute (bounded angle), continuous
-#: (unbounded angle, ``(cos, sin)`` in the configuration: nq = 2, nv = 1) and prismatic.
-_JOINT_KINDS: tuple[tuple[str, tuple[type, ...]], ...] = (
-    (
-        "revolute",
-        (pin.JointModelRX, pin.JointModelRY, pin.JointModelRZ, pin.JointModelRevoluteUnaligned),
-    ),
-    (
-        "continuous",
-        (
-            pin.JointModelRUBX,
-            pin.JointModelRUBY,
-            pin.JointModelRUBZ,
-            pin.JointModelRevoluteUnboundedUnaligned,
-        ),
-    ),
-    (
-        "prismatic",
-        (pin.JointModelPX, pin.JointModelPY, pin.JointModelPZ, pin.JointModelPrismaticUnaligned),
-    ),
-)
-
-
-def _joint_kind(jm: pin.JointModel) -> str | None:
-    """ "revolute", "continuous" or "prismatic" from the joint model's concrete type; None
-    for any other type (helical, spherical, planar, free-flyer, composite...)."""
-    concrete = jm.extract()
-    for kind, classes in _JOINT_KINDS:
-        if isinstance(concrete, classes):
-            return kind
-    return None
-
-
-def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], list[str]]:
-    """Names and kinds of the model's joints, each checked to be one-DOF (A1).
-
-    The kind comes from Pinocchio's joint type (the concrete class of ``jm.extract()``:
-    nq = nv = 1 for revolute and prismatic joints, nq = 2, nv = 1 for continuous ones).
-    """
-    joint_names: list[str] = []
-    kinds: list[str] = []
-    for jid in range(1, model.njoints):
-        jm = model.joints[jid]
-        jname = model.names[jid]
-        short = jm.shortname()  # for the messages only
-        if isinstance(jm.extract(), pin.JointModelMimic):
-            raise URDFError(f"joint {jname!r} is a mimic joint: outside the class", source)
-        if jm.nv != 1:
-            free = isinstance(jm.extract(), pin.JointModelFreeFlyer)
-            why = "a free-flying base" if free else f"{jm.nv} DOF"
-            raise URDFError(
-                f"joint {jname!r} ({short}) has {why}: outside the class, which needs "
-                "one-DOF revolute or prismatic joints actuated on their coordinate (A1)",
-                source,
-                joint=jname,
-            )
-        kind = _joint_kind(jm)
-        if kind is None:
-            raise URDFError(
-                f"joint {jname!r} ({short}) is neither revolute nor prismatic: outside the class",
-                source,
-                joint=jname,
-            )
-        joint_names.append(jname)
-        kinds.append(kind)
-    if not joint_names:
-        raise URDFError("the robot has no movable joint", source)
-    return joint_names, kinds
-
-
-def _check_models(model: object, visual_model: object) -> None:
-    if not isinstance(model, pin.Model):
-        raise ConfigurationError(
-            f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
-        )
-    if visual_model is not None and not isinstance(visual_model, pin.GeometryModel):
-        raise ConfigurationError(
-            "visual_model must be a pinocchio.GeometryModel or None, got "
-            f"{type(visual_model).__name__}"
-        )
-
-
-def _mesh_cap(value: object) -> int:
-    """``max_mesh_bytes``: a positive whole number of bytes, or ``None`` for the default."""
-    if value is None:
-        return _meshes.MAX_MESH_BYTES
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ConfigurationError(
-            f"max_mesh_bytes must be a positive whole number of bytes or None, got {value!r}"
-        )
-    return int(value)
-
-
-def _optional_text(name: str, value: object) -> str | None:
-    if value is None or isinstance(value, str):
-        return value
+        parts = tuple(spec) if isinstance(spec, (tuple, list, np.ndarray)) else (spec,)
+    if 1 <= len(parts) <= 2 and all(validation.finite_real(x) for x in parts):
+        return Spring(*(float(cast(float, x)) for x in parts))
     raise ConfigurationError(
-        f"{name} must be a str or None, got {type(value).__name__} {value!r:.60}"
+        f"springs[{jname!r}] must be a finite stiffness k [N/m or N m/rad] or a pair "
+        f"(k, rest), got {spec!r:.80}"
     )
-
-
-def _texts(name: str, value: object, paths: bool = False) -> tuple[str, ...]:
-    """A sequence of strings (or paths, with ``paths``) as a tuple of str."""
-    accepted = (str, os.PathLike) if paths else (str,)
-    what = "paths" if paths else "strings"
-    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
-        raise ConfigurationError(
-            f"{name} must be a sequence of {what}, got {type(value).__name__} {value!r:.60}"
-        )
-    items = tuple(value)
-    for i, x in enumerate(items):
-        if not isinstance(x, accepted):
-            raise ConfigurationError(
-                f"{name}[{i}] must be one of the {what}, got {type(x).__name__} {x!r:.60}"
-            )
-    return tuple(str(x) for x in items)
 
 
 class Robot:
@@ -397,28 +239,34 @@ class Robot:
         load_notes: Sequence[str] = (),
         max_mesh_bytes: int | None = None,
     ) -> None:
-        _check_models(model, visual_model)
+        _loading.check_models(model, visual_model)
         # the robot owns its copy: setting gravity never changes the caller's model
         model = pin.Model(model)
         self.model = model
-        self.name = _optional_text("name", name) or model.name
-        self.source = _optional_text("source", source)
-        self._urdf_xml = _optional_text("urdf_xml", urdf_xml)
-        self._package_dirs = _texts("package_dirs", package_dirs, paths=True)
+        self.name = _loading.optional_text("name", name) or model.name
+        self.source = _loading.optional_text("source", source)
+        self._urdf_xml = _loading.optional_text("urdf_xml", urdf_xml)
+        self._package_dirs = _loading.texts("package_dirs", package_dirs, paths=True)
         self._visual_model: pin.GeometryModel | None = visual_model
-        self._max_mesh_bytes = _mesh_cap(max_mesh_bytes)
+        self._max_mesh_bytes = _loading.mesh_cap(max_mesh_bytes)
         self._mesh_folder: _meshes.MeshFolder | None = None
         #: What loading changed or reported (namespace removed, world link added,
         #: Pinocchio's messages...), in order.
-        self.load_notes: tuple[str, ...] = _texts("load_notes", load_notes)
+        self.load_notes: tuple[str, ...] = _loading.texts("load_notes", load_notes)
 
-        joint_names, kinds = _movable_joints(model, self.source)
-        self.joint_names: tuple[str, ...] = tuple(joint_names)
-        self._set_actuation(_check_actuated_names(actuated))
+        kind_of = _loading.movable_joints(model, self.source)
+        self.joint_names: tuple[str, ...] = tuple(kind_of)
+        # q_u: the unactuated joints in tree order; q_a: the actuated ones in the order given
+        self.actuated_joints, self.unactuated_joints = _loading.actuation(
+            self.joint_names, actuated
+        )
+        self.coordinate_names = self.unactuated_joints + self.actuated_joints
+        self.n = len(self.coordinate_names)
+        self.m = len(self.actuated_joints)
+        self.s = self.n - self.m
 
         # idx[i] = Pinocchio velocity index of our coordinate i.
         self._joint_id = joint_ids(model)
-        kind_of = dict(zip(self.joint_names, kinds, strict=True))
         idx = [model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names]
         self._idx = _read_only(np.array(idx))
         self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
@@ -442,29 +290,6 @@ class Robot:
         self._model0.gravity = pin.Motion.Zero()
         self._data0 = self._model0.createData()
         self._check_mass_matrix()
-
-    def _set_actuation(self, actuated: list[str]) -> None:
-        """q_u: the unactuated joints in tree order; q_a: the actuated ones in the order given."""
-        if not actuated:
-            raise ActuationError("the set of actuated joints is empty", self.joint_names)
-        seen = set()
-        for j in actuated:
-            if j not in self.joint_names:
-                raise ActuationError(f"unknown actuated joint {j!r}", self.joint_names)
-            if j in seen:
-                raise ActuationError(f"actuated joint {j!r} is listed twice", self.joint_names)
-            seen.add(j)
-        if len(seen) == len(self.joint_names):
-            raise ActuationError(
-                f"every joint is actuated ({len(seen)} of {len(seen)}): the robot is fully "
-                "actuated, not underactuated; leave at least one joint unactuated"
-            )
-        self.actuated_joints = tuple(actuated)
-        self.unactuated_joints = tuple(j for j in self.joint_names if j not in seen)
-        self.coordinate_names = self.unactuated_joints + self.actuated_joints
-        self.n = len(self.coordinate_names)
-        self.m = len(self.actuated_joints)
-        self.s = self.n - self.m
 
     def _set_springs(self, springs: Mapping[str, SpringSpec] | None) -> None:
         if springs is not None and not isinstance(springs, Mapping):
@@ -556,45 +381,10 @@ class Robot:
             ActuationError: unknown, empty or complete actuated set, or not joint names.
             ConfigurationError: bad ``gravity``, ``springs`` or ``inertia_check``.
         """
-        inertia_check = _urdf.check_inertia_option(inertia_check)
-        xml, path = _urdf.read_urdf(urdf)
-        source = path or _urdf.short_source(xml)
-        info = _urdf.parse_urdf(xml, source, inertia_check)
-        movable = [j for j, t in info.joint_types.items() if t != "fixed"]
-        from_transmissions = actuated is None
-        if actuated is None:
-            if not info.transmission_joints:
-                raise ActuationError(
-                    "no actuated joints given and the URDF has no <transmission> elements; "
-                    "pass actuated=[...]",
-                    movable,
-                )
-            actuated = list(info.transmission_joints)
-        else:
-            actuated = _check_actuated_names(actuated)
-            for j in actuated:
-                if j in info.joint_types and info.joint_types[j] == "fixed":
-                    raise ActuationError(f"joint {j!r} is fixed and cannot be actuated", movable)
-        model, messages = _urdf.build_model(info.xml, source)
-        _urdf.check_model_inertias(model, info.inertials, messages, source)
-        _urdf.check_model_joints(model, info, messages, source)
-        if from_transmissions:
-            order = joint_ids(model)
-            actuated = sorted(actuated, key=lambda j: order.get(j, len(order)))
-        notes = list(info.notes) + [f"Pinocchio: {m}" for m in messages]
-        dirs = [str(p) for p in package_dirs]
-        if path is not None:
-            dirs.append(str(Path(path).resolve().parent))
         return cls(
-            model,
-            actuated,
+            **_loading.urdf_arguments(urdf, actuated, package_dirs, name, inertia_check),
             gravity=gravity,
             springs=springs,
-            urdf_xml=xml,
-            package_dirs=dirs,
-            name=name or info.robot_name,
-            source=source,
-            load_notes=notes,
             max_mesh_bytes=max_mesh_bytes,
         )
 
@@ -623,15 +413,14 @@ class Robot:
             ConfigurationError: ``model`` or ``visual_model`` of the wrong type.
             URDFError, ActuationError: as :meth:`from_urdf`.
         """
-        _check_models(model, visual_model)
-        source = f"pinocchio.Model {model.name!r}"
+        _loading.check_models(model, visual_model)
         return cls(
             model,
-            _check_actuated_names(actuated),
+            actuated,
             gravity=gravity,
             springs=springs,
-            name=name or model.name,
-            source=source,
+            name=name,
+            source=f"pinocchio.Model {model.name!r}",
             visual_model=visual_model,
         )
 
@@ -650,15 +439,7 @@ class Robot:
         Raises:
             ConfigurationError: ``wrapper`` has no ``model`` of type ``pinocchio.Model``.
         """
-        model = getattr(wrapper, "model", None)
-        if not isinstance(model, pin.Model):
-            raise ConfigurationError(
-                "wrapper must be a pinocchio.RobotWrapper (with a .model), got "
-                f"{type(wrapper).__name__}"
-            )
-        visual = getattr(wrapper, "visual_model", None)
-        if not isinstance(visual, pin.GeometryModel):
-            visual = None
+        model, visual = _loading.wrapper_models(wrapper)
         return cls.from_model(model, actuated, visual, gravity=gravity, springs=springs, name=name)
 
     @classmethod
@@ -681,42 +462,13 @@ class Robot:
             URDFError: unknown name, SDF-only model, floating base or other joints outside
                 the class.
         """
-        try:
-            from example_robot_data import robots_loader
-        except ImportError as exc:  # pragma: no cover - declared dependency
-            raise URDFError(
-                "example-robot-data is not installed: pip install example-robot-data-loaders"
-            ) from exc
-        loaders = robots_loader.ROBOTS
-        if name not in loaders:
-            raise URDFError(
-                f"unknown example-robot-data model {name!r}; available: "
-                + ", ".join(sorted(loaders))
-            )
-        loader = loaders[name]
-        if not loader.urdf_filename:
-            raise URDFError(
-                f"example-robot-data model {name!r} ships only as SDF "
-                f"({loader.sdf_filename}); pidpbc_pin loads URDF",
-                name,
-            )
-        rel = os.path.join(loader.path, loader.urdf_subpath, loader.urdf_filename)
-        model_path = loader.model_path or robots_loader.getModelPath(rel)
-        path = os.path.join(model_path, rel)
-        if loader.free_flyer:
-            raise URDFError(
-                f"example-robot-data model {name!r} has a floating base (its loader adds a "
-                "free-flyer root joint, 6 DOF, unactuated and not of the form A1-A4): outside "
-                "the class of Romero et al. 2018",
-                name,
-                joint="root_joint",
-            )
+        path, package_dir = _loading.example_robot_data(name)
         return cls.from_urdf(
             path,
             actuated,
             gravity=gravity,
             springs=springs,
-            package_dirs=[os.path.join(model_path, "..", "..")],
+            package_dirs=[package_dir],
             name=name,
             inertia_check=inertia_check,
         )
@@ -840,12 +592,9 @@ class Robot:
         +-:data:`DEFAULT_PRISMATIC_SPAN` [m].
         """
         lo, hi = self.position_limits()
-        limited = np.isfinite(lo)
-        for i, kind in enumerate(self.joint_kinds):
-            if limited[i]:
-                continue
-            span = DEFAULT_PRISMATIC_SPAN if kind == "prismatic" else np.pi
-            lo[i], hi[i] = -span, span
+        free = ~np.isfinite(lo)
+        span = np.where(np.array(self.joint_kinds) == "prismatic", DEFAULT_PRISMATIC_SPAN, np.pi)
+        lo[free], hi[free] = -span[free], span[free]
         return lo, hi
 
     def position_limits(self) -> tuple[FloatArray, FloatArray]:
@@ -1008,16 +757,9 @@ class Robot:
         n = self.n
         D = np.empty((n, n, n))  # Pinocchio's order first, reordered once at the end
         zero = np.zeros(n)
-        a = np.zeros(n)
-        for j in range(n):
-            a[:] = 0.0
-            a[j] = 1.0
-            dtau_dq, _, _ = pin.computeRNEADerivatives(self._model0, self._data0, qp, zero, a)
-            D[:, j, :] = dtau_dq
-        if not self._identity_order:
-            idx = self._idx
-            D = D[np.ix_(idx, idx, idx)]
-        return D
+        for j, a in enumerate(np.eye(n)):
+            D[:, j, :] = pin.computeRNEADerivatives(self._model0, self._data0, qp, zero, a)[0]
+        return D if self._identity_order else D[np.ix_(self._idx, self._idx, self._idx)]
 
     def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """Accelerations qdd (n,) for actuated forces tau (m,), by ``pin.aba`` (eq. (1) [lagr])."""
@@ -1070,17 +812,13 @@ class Robot:
         Under A4, :math:`V(q) = V(0, 0) + V_a(q_a) + V_u(q_u)`; the constant V(0, 0) (where
         the URDF's origins put the bodies) plays no role in the dynamics or the controller.
         """
-        q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
-        return self._potential_from_origin(np.concatenate([q_u, np.zeros(self.m)]))
+        q = self.join(q_u, np.zeros(self.m))
+        return self.potential_energy(q) - self.potential_energy(np.zeros(self.n))
 
     def actuated_potential(self, q_a: ArrayLike) -> float:
         """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J], so that V_a(0) = 0 (see
         :meth:`unactuated_potential`)."""
-        q_a = self.check_vector(np.atleast_1d(q_a), "q_a", self.m)
-        return self._potential_from_origin(np.concatenate([np.zeros(self.s), q_a]))
-
-    def _potential_from_origin(self, q: FloatArray) -> float:
-        """V(q) - V(0) [J]."""
+        q = self.join(np.zeros(self.s), q_a)
         return self.potential_energy(q) - self.potential_energy(np.zeros(self.n))
 
     def storage_functions(self, q: ArrayLike, v: ArrayLike) -> tuple[float, float]:
@@ -1141,9 +879,10 @@ class Robot:
             return Mu[rows, cols] @ q_u
 
         m_aa = self._mass_matrix(self.configuration_unchecked(q))[s:, s:]
-        k1, k2 = COUPLING_NODES
-        coarse = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k1)))
-        fine = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k2)))
+        coarse, fine = (
+            np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k)))
+            for k in COUPLING_NODES
+        )
         if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
             return np.asarray(fine, dtype=float)
 
@@ -1175,53 +914,16 @@ class Robot:
         the visuals even so (an unreadable mesh), every mesh is replaced; a robot not built
         from a URDF (:meth:`from_model` without visuals) gets one primitive per body.
         """
-        if self._visual_model is None:
-            if self._urdf_xml is None:
-                self._visual_model = _urdf.primitive_geometry(self.model)
-            else:
-                self._visual_model = self._load_visuals()
-        elif self._mesh_folder is None:  # given by the caller: the files it names are checked
-            self._mesh_folder = _meshes.new_folder()
-            self._visual_model = _meshes.sandbox_geometry(
+        if self._visual_model is None or self._mesh_folder is None:
+            self._visual_model, self._mesh_folder = _loading.visual_geometry(
+                self.model,
                 self._visual_model,
+                self.model_xml,
                 self._package_dirs,
-                self._mesh_folder.name,
                 self._max_mesh_bytes,
                 self.source or self.name,
             )
         return self._visual_model
-
-    def _load_visuals(self) -> pin.GeometryModel:
-        dirs = list(self._package_dirs)
-        source = self.source or self.name
-        reason = ""
-        try:
-            text = self.model_xml or ""  # the document the model was built from
-        except URDFError as exc:  # pragma: no cover - the text loaded once already
-            reason, text = str(exc), ""
-        if text:
-            self._mesh_folder = _meshes.new_folder()
-            text = _meshes.sandbox_visuals(
-                text, dirs, self._mesh_folder.name, self._max_mesh_bytes, source
-            )
-        for replace_all in (False, True) if text else ():
-            xml = _urdf.visual_xml(text, dirs, source, replace_all=replace_all)
-            if self._mesh_folder is not None:
-                xml = _meshes.confine(xml, self._mesh_folder.name, source)
-            try:
-                with _urdf.captured_stderr():
-                    return pin.buildGeomFromUrdfString(
-                        self.model, xml, pin.GeometryType.VISUAL, package_dirs=dirs
-                    )
-            except Exception as exc:  # Pinocchio/assimp: unreadable mesh, bad geometry
-                reason = str(exc)
-        warnings.warn(
-            f"could not load the visual geometry ({reason}); drawn as one primitive per body "
-            f"({source})",
-            MeshNotFoundWarning,
-            stacklevel=3,
-        )
-        return _urdf.primitive_geometry(self.model)
 
     @property
     def package_dirs(self) -> tuple[str, ...]:
@@ -1241,7 +943,7 @@ class Robot:
         listed in :attr:`load_notes`); ``None`` for :meth:`from_model`."""
         return self._urdf_xml
 
-    @property
+    @functools.cached_property
     def model_xml(self) -> str | None:
         """The URDF document Pinocchio was given, the one the checks read: :attr:`urdf_xml`
         with the changes listed in :attr:`load_notes` (XML entities expanded, a default
@@ -1251,11 +953,7 @@ class Robot:
         read it too. ``None`` for :meth:`from_model`."""
         if self._urdf_xml is None:
             return None
-        text = self.__dict__.get("_model_xml")
-        if text is None:
-            text = _urdf.normalise(self._urdf_xml, self.source or self.name)[1]
-            self.__dict__["_model_xml"] = text
-        return cast(str, text)
+        return _urdf.normalise(self._urdf_xml, self.source or self.name)[1]
 
     # ------------------------------------------------------------------ checks
     def _check_mass_matrix(self) -> None:
@@ -1272,12 +970,8 @@ class Robot:
             i = int(np.argmax(np.abs(V[:, 0])))
             jname = self.coordinate_names[i]
             jid = self._joint_id[jname]
-            child_frames = [
-                f.name
-                for f in self.model.frames
-                if f.parentJoint == jid and f.type == pin.FrameType.BODY
-            ]
-            link = child_frames[0] if child_frames else "?"
+            bodies = (f for f in self.model.frames if f.type == pin.FrameType.BODY)
+            link = next((f.name for f in bodies if f.parentJoint == jid), "?")
             raise URDFError(
                 f"the inertia matrix is singular (smallest eigenvalue {w[0]:.3g}, largest "
                 f"diagonal {scale:.3g}) at q = {np.array2string(q, precision=3)}: the bodies "
@@ -1292,32 +986,20 @@ class Robot:
     def _urdf_limit(self, attribute: str, from_model: FloatArray) -> FloatArray:
         """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none
         (the URDF read once per attribute, a copy of the values returned)."""
-        if self._urdf_xml is not None:
-            cache = self.__dict__.setdefault("_urdf_limits", {})
-            if attribute not in cache:
-                cache[attribute] = self._read_urdf_limit(attribute)
-            return cast("FloatArray", cache[attribute].copy())
-        vals = self.from_tangent(np.asarray(from_model, dtype=float))
-        usable = np.isfinite(vals) & (vals > 0.0) & (vals < PINOCCHIO_NO_LIMIT)
-        return np.where(usable, vals, np.inf)
-
-    def _read_urdf_limit(self, attribute: str) -> FloatArray:
-        """``<limit attribute=...>`` of the URDF per coordinate (inf where none)."""
-        out = np.full(self.n, np.inf)
-        # the document Pinocchio was given (namespace removed, placeholders undeclared)
-        root = _urdf.parse_xml(cast(str, self.model_xml), self.source or self.name)
-        given: dict[str, float] = {}
-        for joint in root.findall("joint"):
-            lim = joint.find("limit")
-            if lim is None:
-                continue
-            val = _urdf.declared_limit(lim.get(attribute), attribute)
-            if val is not None:
-                given[joint.get("name", "")] = val
-        for i, c in enumerate(self.coordinate_names):
-            if c in given and math.isfinite(given[c]) and abs(given[c]) < PINOCCHIO_NO_LIMIT:
-                out[i] = abs(given[c])
-        return out
+        if self._urdf_xml is None:
+            vals = self.from_tangent(np.asarray(from_model, dtype=float))
+            usable = np.isfinite(vals) & (vals > 0.0) & (vals < PINOCCHIO_NO_LIMIT)
+            return np.where(usable, vals, np.inf)
+        cache = self.__dict__.setdefault("_urdf_limits", {})
+        if attribute not in cache:
+            # the document Pinocchio was given (namespace removed, placeholders undeclared)
+            cache[attribute] = _loading.declared_limits(
+                cast(str, self.model_xml),
+                self.coordinate_names,
+                attribute,
+                self.source or self.name,
+            )
+        return cast("FloatArray", cache[attribute].copy())
 
     @property
     def effort_limits(self) -> FloatArray:
@@ -1355,17 +1037,19 @@ class Robot:
         ``pin.Model`` pickles itself exactly (Pinocchio's serialization), so a robot whose
         model was edited after loading arrives as it is, not as its URDF says."""
         state = self.__dict__.copy()
-        for key in ("data", "_data0", "_urdf_limits", "_model_xml"):
+        for key in ("data", "_data0", "_urdf_limits", "model_xml"):
             state.pop(key, None)
-        state["_visual_model"] = None
-        state["_mesh_folder"] = None
-        state["springs"] = dict(self.springs)  # a mappingproxy does not pickle
-        state["_read_only"] = _read_only_arrays(state)
+        # a mappingproxy does not pickle; pickling drops the read-only flag of the arrays
+        state.update(_visual_model=None, _mesh_folder=None, springs=dict(self.springs))
+        state["_read_only"] = tuple(
+            k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable
+        )
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
-        _freeze(state, state.pop("_read_only", ()))
+        for k in state.pop("_read_only", ()):
+            _read_only(state[k])
         state["springs"] = types.MappingProxyType(dict(state.get("springs", {})))
         self.__dict__.update(state)
         self.data = self.model.createData()
@@ -1395,17 +1079,6 @@ class Robot:
         (:func:`pidpbc_pin.iosys.robot_iosystem`): inputs ``tau_<joint>`` (actuated joints),
         states and outputs ``q_<joint>`` then ``v_<joint>``."""
         return robot_iosystem(self, damping=damping, name=name)
-
-
-def _read_only_arrays(state: Mapping[str, object]) -> tuple[str, ...]:
-    """Names of the read-only NumPy arrays in an object's ``__dict__`` (pickling drops the
-    flag: :func:`_freeze` sets it again after unpickling)."""
-    return tuple(k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable)
-
-
-def _freeze(state: Mapping[str, Any], names: Iterable[str]) -> None:
-    for k in names:
-        _read_only(state[k])
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -1450,8 +1123,7 @@ def robot_iosystem(
         ConfigurationError: ``damping`` is not a bool.
     """
     ct = python_control("Robot.to_iosystem()")
-    if not isinstance(damping, (bool, np.bool_)):
-        raise ConfigurationError(f"damping must be True or False, got {damping!r}")
+    validation.flag("damping", damping)
     n, s = robot.n, robot.s
     D = np.asarray(robot.damping_coefficients, dtype=float) if damping else np.zeros(n)
     q_names, v_names, tau_names = signal_names(robot)

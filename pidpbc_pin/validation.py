@@ -28,8 +28,10 @@ __all__ = [
     "MAX_SAMPLES",
     "centred_domain",
     "domain",
+    "finite_real",
     "require_inside",
     "flag",
+    "integer",
     "number",
     "positive",
     "real",
@@ -56,6 +58,24 @@ _REALS = (int, float, np.integer, np.floating)
 
 def _is_real(value: object) -> TypeGuard[int | float | np.integer | np.floating]:
     return isinstance(value, _REALS) and not isinstance(value, (bool, np.bool_))
+
+
+def _is_int(value: object) -> TypeGuard[int | np.integer]:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def integer(name: str, value: object) -> int:
+    """An int (NumPy's too), not a bool."""
+    if not _is_int(value):
+        raise ConfigurationError(
+            f"{name} must be an integer, got {type(value).__name__} {value!r:.60}"
+        )
+    return int(value)
+
+
+def finite_real(value: object) -> bool:
+    """True for a finite int or float (NumPy's too), not a bool or text."""
+    return _is_real(value) and math.isfinite(value)
 
 
 def real(
@@ -161,7 +181,7 @@ def state_vector(
 
 def samples(value: object, name: str = "samples") -> int:
     """A number of samples: an integer in [1, :data:`MAX_SAMPLES`]."""
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+    if not _is_int(value) or value < 1:
         raise ConfigurationError(f"{name} must be a positive integer, got {value!r:.60}")
     if value > MAX_SAMPLES:
         raise ConfigurationError(
@@ -215,7 +235,7 @@ def seed(value: object, name: str = "seed") -> int:
         ):
             return int(entropy)
         return int(value.generate_state(1)[0])
-    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 0:
+    if not _is_int(value) or value < 0:
         raise ConfigurationError(
             f"{name} must be an integer >= 0, a numpy.random.Generator, a "
             f"numpy.random.SeedSequence or None, got {type(value).__name__} {value!r:.60}"
@@ -231,18 +251,12 @@ def tolerance(value: object, name: str, default: float | None) -> float | None:
     """A relative tolerance: ``None`` (then ``default``) or a real number in (0, 1)."""
     if value is None:
         return default
-    x = math.nan
-    if _is_real(value):
-        try:
-            x = float(value)
-        except OverflowError:  # an int beyond the float64 range
-            pass
-    if not 0.0 < x < 1.0:
+    if not (_is_real(value) and 0.0 < value < 1.0):  # exact for ints beyond the float range
         raise ConfigurationError(
             f"{name} must be a relative tolerance, a number in (0, 1) such as 1e-3, got "
             f"{type(value).__name__} {value!r:.60}"
         )
-    return x
+    return float(value)
 
 
 def _bounds_pair(key: str, bounds: object) -> FloatArray:
