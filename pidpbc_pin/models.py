@@ -316,369 +316,6 @@ def _unit(name: str) -> str:
     return next((unit for part, unit in _UNITS if part in name), "m")
 
 
-# ---------------------------------------------------------------------------- URDF helpers
-_COLORS = {
-    "steel": (0.55, 0.57, 0.6, 1.0),
-    "blue": (0.15, 0.35, 0.75, 1.0),
-    "orange": (0.95, 0.5, 0.1, 1.0),
-    "red": (0.8, 0.15, 0.15, 1.0),
-    "dark": (0.2, 0.2, 0.22, 1.0),
-    "green": (0.2, 0.6, 0.3, 1.0),
-    "ground": (0.75, 0.75, 0.7, 1.0),
-}
-
-_ACTUATED_EFFORT = 1000.0  # [N] or [N m]; informative only, Pinocchio does not clamp
-_VELOCITY_LIMIT = 100.0  # [m/s] or [rad/s]; informative only
-_EFFORT_INTERFACE = "hardware_interface/EffortJointInterface"
-
-
-def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> FloatArray:
-    """Homogeneous 4x4 transform from a translation and roll-pitch-yaw angles [m, rad]."""
-    T = np.eye(4)
-    if rpy is not None:
-        T[:3, :3] = rpy_matrix(np.array(rpy, dtype=float))
-    T[:3, 3] = [float(x) for x in xyz]
-    return T
-
-
-def _visual(
-    name: str,
-    color: str,
-    xyz: Sequence[float] = (0.0, 0.0, 0.0),
-    rpy: Sequence[float] | None = None,
-    **shape: Any,
-) -> yourdfpy.Visual:
-    """A visual of one primitive ``shape`` (``box=``, ``cylinder=`` or ``sphere=``)."""
-    return yourdfpy.Visual(
-        name=name,
-        origin=_pose(xyz, rpy),
-        geometry=yourdfpy.Geometry(**shape),
-        material=yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color]))),
-    )
-
-
-def _box(name: str, size: Sequence[float], color: str, **pose: Any) -> yourdfpy.Visual:
-    return _visual(name, color, box=yourdfpy.Box(size=np.array(size, dtype=float)), **pose)
-
-
-def _cylinder(name: str, radius: float, length: float, color: str, **pose: Any) -> yourdfpy.Visual:
-    """A cylinder visual; URDF cylinders lie along the z axis of their frame."""
-    cylinder = yourdfpy.Cylinder(radius=float(radius), length=float(length))
-    return _visual(name, color, cylinder=cylinder, **pose)
-
-
-def _sphere(name: str, radius: float, color: str, **pose: Any) -> yourdfpy.Visual:
-    return _visual(name, color, sphere=yourdfpy.Sphere(radius=float(radius)), **pose)
-
-
-def _link(
-    name: str, inertial: yourdfpy.Inertial | None = None, *visuals: yourdfpy.Visual
-) -> yourdfpy.Link:
-    return yourdfpy.Link(name=name, inertial=inertial, visuals=list(visuals))
-
-
-def _inertial(
-    mass: float, com: Sequence[float] = (0.0, 0.0, 0.0), diag: Sequence[float] = (0.0, 0.0, 0.0)
-) -> yourdfpy.Inertial:
-    """Inertial of a body of ``mass`` [kg] at ``com`` [m], principal moments ``diag`` [kg m^2]."""
-    return yourdfpy.Inertial(
-        origin=_pose(com), mass=float(mass), inertia=np.diag([float(d) for d in diag])
-    )
-
-
-def _joint(
-    name: str,
-    kind: str,
-    parent: str,
-    child: str,
-    axis: Sequence[float],
-    *,
-    span: float | None = None,
-    xyz: Sequence[float] | None = None,
-    actuated: bool = False,
-) -> yourdfpy.Joint:
-    """A one-DOF joint with the limits -span..span (none for ``span=None``). Unactuated joints
-    get effort limit 0: no actuator acts on them."""
-    return yourdfpy.Joint(
-        name=name,
-        type=kind,
-        parent=parent,
-        child=child,
-        origin=None if xyz is None else _pose(xyz),
-        axis=np.array([float(a) for a in axis]),
-        limit=yourdfpy.Limit(
-            effort=_ACTUATED_EFFORT if actuated else 0.0,
-            velocity=_VELOCITY_LIMIT,
-            lower=None if span is None else -span,
-            upper=span,
-        ),
-    )
-
-
-def _robot(
-    name: str, links: list[yourdfpy.Link], joints: list[yourdfpy.Joint]
-) -> tuple[yourdfpy.Robot, list[str]]:
-    """The robot and its actuated joints (those with an effort limit), in joint order."""
-    actuated = [j.name for j in joints if j.limit.effort > 0.0]
-    return yourdfpy.Robot(name=name, links=links, joints=joints), actuated
-
-
-def _write_transmission(parent: etree._Element, joint: str) -> None:
-    """ROS-style ``<transmission>`` of an effort-driven joint; yourdfpy's writer leaves
-    transmissions out."""
-    el = etree.SubElement(parent, "transmission", attrib={"name": f"{joint}_transmission"})
-    etree.SubElement(el, "type").text = "transmission_interface/SimpleTransmission"
-    jel = etree.SubElement(el, "joint", attrib={"name": joint})
-    etree.SubElement(jel, "hardwareInterface").text = _EFFORT_INTERFACE
-    ael = etree.SubElement(el, "actuator", attrib={"name": f"{joint}_motor"})
-    etree.SubElement(ael, "hardwareInterface").text = _EFFORT_INTERFACE
-    etree.SubElement(ael, "mechanicalReduction").text = repr(1.0)
-
-
-def _to_xml(
-    robot: yourdfpy.Robot,
-    actuated: Sequence[str],
-    model: str,
-    params: ModelParams,
-    extras: Mapping[str, str],
-) -> str:
-    """Write the URDF with yourdfpy's writer, add transmissions and a header comment."""
-    urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
-    if not urdf.validate():
-        raise URDFError(f"generated URDF of {model!r} is invalid: {urdf.errors}")
-    tree = urdf.write_xml()
-    root = tree.getroot()
-    for joint in actuated:
-        _write_transmission(root, joint)
-    lines = [
-        f"Generated by pidpbc_pin.models.{model}() from the parameters below;",
-        "do not edit: regenerate with `python -m pidpbc_pin.models`.",
-    ]
-    for f in fields(params):
-        lines.append(f"  {f.name} = {getattr(params, f.name)!r} [{_unit(f.name)}]")
-    for key, value in extras.items():
-        lines.append(f"{key}: {value}")
-    lines.append(f"pidpbc_pin.load_model({model!r}) passes gravity and springs to the Robot.")
-    root.addprevious(etree.Comment("\n  " + "\n  ".join(lines) + "\n"))
-    text = etree.tostring(tree, pretty_print=True, xml_declaration=True, encoding="utf-8")
-    return text.decode("utf-8")
-
-
-# ---------------------------------------------------------------------------- builders
-def _build_cart_pole(p: CartPoleParams) -> tuple[yourdfpy.Robot, list[str]]:
-    L, r = p.length, p.rail_half_length
-    rail = _box("rail", (2 * r + 0.4, 0.04, 0.02), "steel", xyz=(0.0, 0.0, -0.06))
-    links = [
-        _link("world", None, rail),
-        _link("cart_link", _inertial(p.cart_mass), _box("cart_body", (0.3, 0.2, 0.1), "blue")),
-        _link(
-            "pole_link",
-            _inertial(p.bob_mass, com=(0.0, 0.0, L)),
-            _cylinder("pole_rod", 0.01, L, "dark", xyz=(0.0, 0.0, L / 2)),
-            _sphere("pole_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
-        ),
-    ]
-    joints = [
-        _joint("cart", "prismatic", "world", "cart_link", (1, 0, 0), span=r, actuated=True),
-        _joint("pole", "revolute", "cart_link", "pole_link", (0, 1, 0), span=math.pi),
-    ]
-    return _robot("cart_pole", links, joints)
-
-
-def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy.Robot, list[str]]:
-    # Cart position x_c = q_a d with d = (cos psi, 0, -sin psi): down the slope as q_a grows,
-    # so the cart's potential is -M_c g sin(psi) q_a. Pendulum frame not rotated, axis +y:
-    # bob at x_c + h n + l (sin q_u, 0, cos q_u), n = (sin psi, 0, cos psi) the slope normal;
-    # the cross term of the kinetic energy is m l qd_u qd_a d.(cos q_u, 0, -sin q_u)
-    # = m l cos(q_u - psi), and V = m g l cos q_u - (M_c + m) g sin(psi) q_a + m g h cos psi.
-    psi, L, h, r = p.incline, p.length, p.pivot_height, p.rail_half_length
-    c, s = math.cos(psi), math.sin(psi)
-    d = (c, 0.0, -s)
-    n = (s, 0.0, c)
-    cart_h = 0.06
-    slope = _box(
-        "incline",
-        (2 * r + 0.5, 0.3, 0.01),
-        "ground",
-        xyz=(-0.005 * s, 0.0, -0.005 * c),
-        rpy=(0.0, psi, 0.0),
-    )
-    cart = _box(
-        "cart_body",
-        (0.2, 0.12, cart_h),
-        "blue",
-        xyz=tuple(0.5 * cart_h * x for x in n),
-        rpy=(0.0, psi, 0.0),
-    )
-    links = [
-        _link("world", None, slope),
-        _link("cart_link", _inertial(p.cart_mass), cart),
-        _link(
-            "pendulum_link",
-            _inertial(p.pendulum_mass, com=(0.0, 0.0, L)),
-            _cylinder("pendulum_rod", 0.006, L, "dark", xyz=(0.0, 0.0, L / 2)),
-            _sphere("pendulum_bob", 0.025, "orange", xyz=(0.0, 0.0, L)),
-        ),
-    ]
-    pivot = tuple(h * x for x in n)
-    joints = [
-        _joint("cart", "prismatic", "world", "cart_link", d, span=r, actuated=True),
-        _joint(
-            "pendulum", "revolute", "cart_link", "pendulum_link", (0, 1, 0), span=math.pi, xyz=pivot
-        ),
-    ]
-    # The pendulum joint is created after the cart joint but must come first in q: the Robot
-    # orders coordinates (q_u, q_a) itself.
-    return _robot("cart_pendulum_incline", links, joints)
-
-
-def _build_inertia_wheel_pendulum(
-    p: InertiaWheelPendulumParams,
-) -> tuple[yourdfpy.Robot, list[str]]:
-    L, e, rw = p.pendulum_length, p.wheel_com_offset, p.wheel_radius
-    I1, I2 = p.pendulum_inertia, p.wheel_inertia
-    disc_pose = {"xyz": (0.0, 0.02, 0.0), "rpy": (math.pi / 2, 0.0, 0.0)}
-    links = [
-        _link("world", None, _box("base", (0.1, 0.1, 0.3), "steel", xyz=(0.0, -0.08, -0.15))),
-        _link(
-            "pendulum_link",
-            # A rod along z: I1 about x and y, none about its own axis.
-            _inertial(p.pendulum_mass, com=(0.0, 0.0, p.pendulum_com), diag=(I1, I1, 0.0)),
-            _box("pendulum_rod", (0.03, 0.02, L), "dark", xyz=(0.0, 0.0, L / 2)),
-        ),
-        _link(
-            "wheel_link",
-            # A thin disc with its axis along y: I2 about y, I2/2 about x and z.
-            _inertial(p.wheel_mass, com=(e, 0.0, 0.0), diag=(I2 / 2, I2, I2 / 2)),
-            _cylinder("wheel_disc", rw, 0.01, "blue", **disc_pose),
-            _box("wheel_marker", (0.02, 0.012, rw), "orange", xyz=(0.0, 0.02, rw / 2)),
-        ),
-    ]
-    joints = [
-        _joint("pendulum", "continuous", "world", "pendulum_link", (0, 1, 0)),
-        _joint(
-            "wheel",
-            "continuous",
-            "pendulum_link",
-            "wheel_link",
-            (0, 1, 0),
-            xyz=(0.0, 0.0, L),
-            actuated=True,
-        ),
-    ]
-    return _robot("inertia_wheel_pendulum", links, joints)
-
-
-def _build_overhead_crane(p: OverheadCraneParams) -> tuple[yourdfpy.Robot, list[str]]:
-    L, r, H, Ib = p.rope_length, p.rail_half_length, p.hoist_height, p.payload_inertia
-    runway = (2 * r + 0.4, 0.05, 0.05)
-    links = [
-        _link(
-            "world",
-            None,
-            _box("runway_left", runway, "steel", xyz=(0.0, -(r + 0.15), H)),
-            _box("runway_right", runway, "steel", xyz=(0.0, r + 0.15, H)),
-            _box("floor", (2 * r + 0.4, 2 * r + 0.4, 0.01), "ground", xyz=(0.0, 0.0, -0.005)),
-        ),
-        _link(
-            "bridge_link",
-            _inertial(p.bridge_mass),
-            _box("bridge_beam", (0.1, 2 * r + 0.35, 0.06), "blue", xyz=(0.0, 0.0, 0.06)),
-        ),
-        _link(
-            "trolley_link",
-            _inertial(p.trolley_mass),
-            _box("trolley_body", (0.16, 0.16, 0.06), "orange"),
-        ),
-        _link("sway1_link"),
-        _link(
-            "payload_link",
-            _inertial(p.payload_mass, com=(0.0, 0.0, -L), diag=(Ib, Ib, Ib)),
-            _cylinder("rope", 0.004, L, "dark", xyz=(0.0, 0.0, -L / 2)),
-            _sphere("payload", 0.06, "red", xyz=(0.0, 0.0, -L)),
-        ),
-    ]
-    hoist = (0.0, 0.0, H)
-    joints = [
-        _joint(
-            "bridge",
-            "prismatic",
-            "world",
-            "bridge_link",
-            (1, 0, 0),
-            span=r,
-            xyz=hoist,
-            actuated=True,
-        ),
-        _joint(
-            "trolley", "prismatic", "bridge_link", "trolley_link", (0, 1, 0), span=r, actuated=True
-        ),
-        _joint("sway1", "revolute", "trolley_link", "sway1_link", (1, 0, 0), span=math.pi / 2),
-        _joint("sway2", "revolute", "sway1_link", "payload_link", (0, 1, 0), span=math.pi / 2),
-    ]
-    return _robot("overhead_crane", links, joints)
-
-
-def _build_spherical_pendulum_puck(
-    p: SphericalPendulumPuckParams,
-) -> tuple[yourdfpy.Robot, list[str]]:
-    L, r, h, Ib = p.length, p.travel_half_length, p.pivot_height, p.bob_inertia
-    floor = _box("floor", (2 * r + 0.6, 2 * r + 0.6, 0.01), "ground", xyz=(0.0, 0.0, -0.005))
-    links = [
-        _link("world", None, floor),
-        _link("puck_x_link"),
-        _link(
-            "puck_link",
-            _inertial(p.puck_mass),
-            _cylinder("puck_body", 0.15, 0.05, "blue", xyz=(0.0, 0.0, 0.025)),
-        ),
-        _link("tilt1_link"),
-        _link(
-            "bob_link",
-            _inertial(p.bob_mass, com=(0.0, 0.0, L), diag=(Ib, Ib, Ib)),
-            _cylinder("pendulum_rod", 0.008, L, "dark", xyz=(0.0, 0.0, L / 2)),
-            _sphere("pendulum_bob", 0.04, "orange", xyz=(0.0, 0.0, L)),
-        ),
-    ]
-    pivot = (0.0, 0.0, h)
-    joints = [
-        _joint("puck_x", "prismatic", "world", "puck_x_link", (1, 0, 0), span=r, actuated=True),
-        _joint("puck_y", "prismatic", "puck_x_link", "puck_link", (0, 1, 0), span=r, actuated=True),
-        _joint(
-            "tilt1", "revolute", "puck_link", "tilt1_link", (1, 0, 0), span=math.pi / 2, xyz=pivot
-        ),
-        _joint("tilt2", "revolute", "tilt1_link", "bob_link", (0, 1, 0), span=math.pi / 2),
-    ]
-    return _robot("spherical_pendulum_puck", links, joints)
-
-
-def _build_two_mass_spring(p: TwoMassSpringParams) -> tuple[yourdfpy.Robot, list[str]]:
-    r, d = p.travel_half_length, p.spacing
-    coil_pose = {"xyz": (d / 2, 0.0, 0.0), "rpy": (0.0, math.pi / 2, 0.0)}
-    links = [
-        _link(
-            "world",
-            None,
-            _box("wall", (0.02, 0.3, 0.3), "steel", xyz=(-r - 0.15, 0.0, 0.0)),
-            _box("rail", (2 * r + d + 0.5, 0.04, 0.01), "ground", xyz=(d / 2, 0.0, -0.055)),
-        ),
-        _link(
-            "mass1_link",
-            _inertial(p.mass1),
-            _box("mass1_body", (0.1, 0.1, 0.1), "blue"),
-            _cylinder("spring_coil", 0.01, d - 0.1, "green", **coil_pose),
-        ),
-        _link("mass2_link", _inertial(p.mass2), _box("mass2_body", (0.1, 0.1, 0.1), "orange")),
-    ]
-    joints = [
-        _joint("mass1", "prismatic", "world", "mass1_link", (1, 0, 0), span=r, actuated=True),
-        _joint(
-            "spring", "prismatic", "mass1_link", "mass2_link", (1, 0, 0), span=r, xyz=(d, 0.0, 0.0)
-        ),
-    ]
-    return _robot("two_mass_spring", links, joints)
-
-
 # ---------------------------------------------------------------------------- registry
 #: The parameter dataclass of one of the bundled models.
 ModelParams: TypeAlias = (
@@ -770,53 +407,378 @@ class ModelSpec:
         return _to_xml(robot, actuated, self.name, params, extras)
 
 
-MODELS: dict[str, ModelSpec] = {
-    spec.name: spec
-    for spec in (
-        ModelSpec(
-            "cart_pole",
-            CartPoleParams,
-            _build_cart_pole,
-            _gravity_option,
-            "cart-pole, point-mass bob, pole angle from upright",
-        ),
-        ModelSpec(
-            "cart_pendulum_incline",
-            CartPendulumInclineParams,
-            _build_cart_pendulum_incline,
-            _gravity_option,
-            "cart-pendulum on an inclined plane, Sec. 6.2 of Romero et al. 2018",
-        ),
-        ModelSpec(
-            "inertia_wheel_pendulum",
-            InertiaWheelPendulumParams,
-            _build_inertia_wheel_pendulum,
-            _gravity_option,
-            "inertia-wheel pendulum, continuous joints, wheel actuated",
-        ),
-        ModelSpec(
-            "overhead_crane",
-            OverheadCraneParams,
-            _build_overhead_crane,
-            _gravity_option,
-            "4-DOF overhead crane, bridge and trolley actuated",
-        ),
-        ModelSpec(
-            "spherical_pendulum_puck",
-            SphericalPendulumPuckParams,
-            _build_spherical_pendulum_puck,
-            _gravity_option,
-            "upright spherical pendulum on a puck actuated in x and y",
-        ),
-        ModelSpec(
-            "two_mass_spring",
-            TwoMassSpringParams,
-            _build_two_mass_spring,
-            _two_mass_options,
-            "two masses and a spring, linear system of Sec. 6.1",
+#: The bundled models by name, in registry order (each builder below registers itself).
+MODELS: dict[str, ModelSpec] = {}
+
+_Builder: TypeAlias = Callable[[Any], tuple["yourdfpy.Robot", list[str]]]
+
+
+def _model(
+    params_type: type[ModelParams],
+    summary: str,
+    options: Callable[[Any], _RobotOptions] = _gravity_option,
+) -> Callable[[_Builder], _Builder]:
+    """Register a builder ``_build_<name>`` in :data:`MODELS` as the model ``<name>``."""
+
+    def register(build: _Builder) -> _Builder:
+        name = build.__name__.removeprefix("_build_")
+        MODELS[name] = ModelSpec(name, params_type, build, options, summary)
+        return build
+
+    return register
+
+
+# ---------------------------------------------------------------------------- URDF helpers
+_COLORS = {
+    "steel": (0.55, 0.57, 0.6, 1.0),
+    "blue": (0.15, 0.35, 0.75, 1.0),
+    "orange": (0.95, 0.5, 0.1, 1.0),
+    "red": (0.8, 0.15, 0.15, 1.0),
+    "dark": (0.2, 0.2, 0.22, 1.0),
+    "green": (0.2, 0.6, 0.3, 1.0),
+    "ground": (0.75, 0.75, 0.7, 1.0),
+}
+
+_ACTUATED_EFFORT = 1000.0  # [N] or [N m]; informative only, Pinocchio does not clamp
+_VELOCITY_LIMIT = 100.0  # [m/s] or [rad/s]; informative only
+_EFFORT_INTERFACE = "hardware_interface/EffortJointInterface"
+
+
+def _pose(xyz: Sequence[float] = (0.0, 0.0, 0.0), rpy: Sequence[float] | None = None) -> FloatArray:
+    """Homogeneous 4x4 transform from a translation and roll-pitch-yaw angles [m, rad]."""
+    T = np.eye(4)
+    if rpy is not None:
+        T[:3, :3] = rpy_matrix(np.array(rpy, dtype=float))
+    T[:3, 3] = [float(x) for x in xyz]
+    return T
+
+
+def _visual(
+    name: str,
+    color: str,
+    shape: str,
+    *size: float,
+    xyz: Sequence[float] = (0.0, 0.0, 0.0),
+    rpy: Sequence[float] | None = None,
+) -> yourdfpy.Visual:
+    """A visual of one primitive: ``"box"`` (size x, y, z), ``"cylinder"`` (radius, length;
+    URDF cylinders lie along the z axis of their frame) or ``"sphere"`` (radius) [m]."""
+    if shape == "box":
+        geometry = yourdfpy.Geometry(box=yourdfpy.Box(size=np.array(size, dtype=float)))
+    elif shape == "cylinder":
+        cylinder = yourdfpy.Cylinder(radius=float(size[0]), length=float(size[1]))
+        geometry = yourdfpy.Geometry(cylinder=cylinder)
+    else:
+        geometry = yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=float(size[0])))
+    return yourdfpy.Visual(
+        name=name,
+        origin=_pose(xyz, rpy),
+        geometry=geometry,
+        material=yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color]))),
+    )
+
+
+def _link(
+    name: str, inertial: yourdfpy.Inertial | None = None, *visuals: yourdfpy.Visual
+) -> yourdfpy.Link:
+    return yourdfpy.Link(name=name, inertial=inertial, visuals=list(visuals))
+
+
+def _inertial(
+    mass: float, com: Sequence[float] = (0.0, 0.0, 0.0), diag: Sequence[float] = (0.0, 0.0, 0.0)
+) -> yourdfpy.Inertial:
+    """Inertial of a body of ``mass`` [kg] at ``com`` [m], principal moments ``diag`` [kg m^2]."""
+    return yourdfpy.Inertial(
+        origin=_pose(com), mass=float(mass), inertia=np.diag([float(d) for d in diag])
+    )
+
+
+def _joint(
+    name: str,
+    kind: str,
+    parent: str,
+    child: str,
+    axis: Sequence[float],
+    span: float | None = None,
+    xyz: Sequence[float] | None = None,
+) -> yourdfpy.Joint:
+    """A one-DOF joint with the limits -span..span (none for ``span=None``); its effort
+    limit is set by :func:`_robot`."""
+    return yourdfpy.Joint(
+        name=name,
+        type=kind,
+        parent=parent,
+        child=child,
+        origin=None if xyz is None else _pose(xyz),
+        axis=np.array([float(a) for a in axis]),
+        limit=yourdfpy.Limit(
+            effort=0.0,
+            velocity=_VELOCITY_LIMIT,
+            lower=None if span is None else -span,
+            upper=span,
         ),
     )
-}
+
+
+def _robot(
+    name: str, links: list[yourdfpy.Link], joints: list[yourdfpy.Joint], actuated: Sequence[str]
+) -> tuple[yourdfpy.Robot, list[str]]:
+    """The robot and its actuated joints in joint order. Actuated joints get the effort limit
+    :data:`_ACTUATED_EFFORT`, unactuated ones 0: no actuator acts on them."""
+    for j in joints:
+        j.limit.effort = _ACTUATED_EFFORT if j.name in actuated else 0.0
+    order = [j.name for j in joints if j.name in actuated]
+    return yourdfpy.Robot(name=name, links=links, joints=joints), order
+
+
+def _write_transmission(parent: etree._Element, joint: str) -> None:
+    """ROS-style ``<transmission>`` of an effort-driven joint; yourdfpy's writer leaves
+    transmissions out."""
+    el = etree.SubElement(parent, "transmission", attrib={"name": f"{joint}_transmission"})
+    etree.SubElement(el, "type").text = "transmission_interface/SimpleTransmission"
+    jel = etree.SubElement(el, "joint", attrib={"name": joint})
+    etree.SubElement(jel, "hardwareInterface").text = _EFFORT_INTERFACE
+    ael = etree.SubElement(el, "actuator", attrib={"name": f"{joint}_motor"})
+    etree.SubElement(ael, "hardwareInterface").text = _EFFORT_INTERFACE
+    etree.SubElement(ael, "mechanicalReduction").text = repr(1.0)
+
+
+def _to_xml(
+    robot: yourdfpy.Robot,
+    actuated: Sequence[str],
+    model: str,
+    params: ModelParams,
+    extras: Mapping[str, str],
+) -> str:
+    """Write the URDF with yourdfpy's writer, add transmissions and a header comment."""
+    urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
+    if not urdf.validate():
+        raise URDFError(f"generated URDF of {model!r} is invalid: {urdf.errors}")
+    tree = urdf.write_xml()
+    root = tree.getroot()
+    for joint in actuated:
+        _write_transmission(root, joint)
+    lines = [
+        f"Generated by pidpbc_pin.models.{model}() from the parameters below;",
+        "do not edit: regenerate with `python -m pidpbc_pin.models`.",
+    ]
+    for f in fields(params):
+        lines.append(f"  {f.name} = {getattr(params, f.name)!r} [{_unit(f.name)}]")
+    for key, value in extras.items():
+        lines.append(f"{key}: {value}")
+    lines.append(f"pidpbc_pin.load_model({model!r}) passes gravity and springs to the Robot.")
+    root.addprevious(etree.Comment("\n  " + "\n  ".join(lines) + "\n"))
+    text = etree.tostring(tree, pretty_print=True, xml_declaration=True, encoding="utf-8")
+    return text.decode("utf-8")
+
+
+# ---------------------------------------------------------------------------- builders
+_PI = math.pi
+
+
+@_model(CartPoleParams, "cart-pole, point-mass bob, pole angle from upright")
+def _build_cart_pole(p: CartPoleParams) -> tuple[yourdfpy.Robot, list[str]]:
+    L, r = p.length, p.rail_half_length
+    links = [
+        _link(
+            "world",
+            None,
+            _visual("rail", "steel", "box", 2 * r + 0.4, 0.04, 0.02, xyz=(0, 0, -0.06)),
+        ),
+        _link(
+            "cart_link", _inertial(p.cart_mass), _visual("cart_body", "blue", "box", 0.3, 0.2, 0.1)
+        ),
+        _link(
+            "pole_link",
+            _inertial(p.bob_mass, com=(0.0, 0.0, L)),
+            _visual("pole_rod", "dark", "cylinder", 0.01, L, xyz=(0.0, 0.0, L / 2)),
+            _visual("pole_bob", "orange", "sphere", 0.04, xyz=(0.0, 0.0, L)),
+        ),
+    ]
+    joints = [
+        _joint("cart", "prismatic", "world", "cart_link", (1, 0, 0), r),
+        _joint("pole", "revolute", "cart_link", "pole_link", (0, 1, 0), _PI),
+    ]
+    return _robot("cart_pole", links, joints, ["cart"])
+
+
+@_model(
+    CartPendulumInclineParams, "cart-pendulum on an inclined plane, Sec. 6.2 of Romero et al. 2018"
+)
+def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy.Robot, list[str]]:
+    # Cart position x_c = q_a d with d = (cos psi, 0, -sin psi): down the slope as q_a grows,
+    # so the cart's potential is -M_c g sin(psi) q_a. Pendulum frame not rotated, axis +y:
+    # bob at x_c + h n + l (sin q_u, 0, cos q_u), n = (sin psi, 0, cos psi) the slope normal;
+    # the cross term of the kinetic energy is m l qd_u qd_a d.(cos q_u, 0, -sin q_u)
+    # = m l cos(q_u - psi), and V = m g l cos q_u - (M_c + m) g sin(psi) q_a + m g h cos psi.
+    psi, L, h, r = p.incline, p.length, p.pivot_height, p.rail_half_length
+    c, s = math.cos(psi), math.sin(psi)
+    n = (s, 0.0, c)
+    cart_h = 0.06
+    tilt = (0.0, psi, 0.0)
+    slope = _visual(
+        "incline",
+        "ground",
+        "box",
+        2 * r + 0.5,
+        0.3,
+        0.01,
+        xyz=(-0.005 * s, 0, -0.005 * c),
+        rpy=tilt,
+    )
+    cart_pose = tuple(0.5 * cart_h * x for x in n)
+    cart = _visual("cart_body", "blue", "box", 0.2, 0.12, cart_h, xyz=cart_pose, rpy=tilt)
+    links = [
+        _link("world", None, slope),
+        _link("cart_link", _inertial(p.cart_mass), cart),
+        _link(
+            "pendulum_link",
+            _inertial(p.pendulum_mass, com=(0.0, 0.0, L)),
+            _visual("pendulum_rod", "dark", "cylinder", 0.006, L, xyz=(0.0, 0.0, L / 2)),
+            _visual("pendulum_bob", "orange", "sphere", 0.025, xyz=(0.0, 0.0, L)),
+        ),
+    ]
+    pivot = tuple(h * x for x in n)
+    joints = [
+        _joint("cart", "prismatic", "world", "cart_link", (c, 0.0, -s), r),
+        _joint("pendulum", "revolute", "cart_link", "pendulum_link", (0, 1, 0), _PI, pivot),
+    ]
+    # The pendulum joint is created after the cart joint but must come first in q: the Robot
+    # orders coordinates (q_u, q_a) itself.
+    return _robot("cart_pendulum_incline", links, joints, ["cart"])
+
+
+@_model(InertiaWheelPendulumParams, "inertia-wheel pendulum, continuous joints, wheel actuated")
+def _build_inertia_wheel_pendulum(
+    p: InertiaWheelPendulumParams,
+) -> tuple[yourdfpy.Robot, list[str]]:
+    L, e, rw = p.pendulum_length, p.wheel_com_offset, p.wheel_radius
+    I1, I2 = p.pendulum_inertia, p.wheel_inertia
+    links = [
+        _link("world", None, _visual("base", "steel", "box", 0.1, 0.1, 0.3, xyz=(0, -0.08, -0.15))),
+        _link(
+            "pendulum_link",
+            # A rod along z: I1 about x and y, none about its own axis.
+            _inertial(p.pendulum_mass, com=(0.0, 0.0, p.pendulum_com), diag=(I1, I1, 0.0)),
+            _visual("pendulum_rod", "dark", "box", 0.03, 0.02, L, xyz=(0.0, 0.0, L / 2)),
+        ),
+        _link(
+            "wheel_link",
+            # A thin disc with its axis along y: I2 about y, I2/2 about x and z.
+            _inertial(p.wheel_mass, com=(e, 0.0, 0.0), diag=(I2 / 2, I2, I2 / 2)),
+            _visual(
+                "wheel_disc", "blue", "cylinder", rw, 0.01, xyz=(0, 0.02, 0), rpy=(_PI / 2, 0, 0)
+            ),
+            _visual("wheel_marker", "orange", "box", 0.02, 0.012, rw, xyz=(0.0, 0.02, rw / 2)),
+        ),
+    ]
+    joints = [
+        _joint("pendulum", "continuous", "world", "pendulum_link", (0, 1, 0)),
+        _joint("wheel", "continuous", "pendulum_link", "wheel_link", (0, 1, 0), None, (0, 0, L)),
+    ]
+    return _robot("inertia_wheel_pendulum", links, joints, ["wheel"])
+
+
+@_model(OverheadCraneParams, "4-DOF overhead crane, bridge and trolley actuated")
+def _build_overhead_crane(p: OverheadCraneParams) -> tuple[yourdfpy.Robot, list[str]]:
+    L, r, H, Ib = p.rope_length, p.rail_half_length, p.hoist_height, p.payload_inertia
+    runway = (2 * r + 0.4, 0.05, 0.05)
+    links = [
+        _link(
+            "world",
+            None,
+            _visual("runway_left", "steel", "box", *runway, xyz=(0.0, -(r + 0.15), H)),
+            _visual("runway_right", "steel", "box", *runway, xyz=(0.0, r + 0.15, H)),
+            _visual("floor", "ground", "box", 2 * r + 0.4, 2 * r + 0.4, 0.01, xyz=(0, 0, -0.005)),
+        ),
+        _link(
+            "bridge_link",
+            _inertial(p.bridge_mass),
+            _visual("bridge_beam", "blue", "box", 0.1, 2 * r + 0.35, 0.06, xyz=(0.0, 0.0, 0.06)),
+        ),
+        _link(
+            "trolley_link",
+            _inertial(p.trolley_mass),
+            _visual("trolley_body", "orange", "box", 0.16, 0.16, 0.06),
+        ),
+        _link("sway1_link"),
+        _link(
+            "payload_link",
+            _inertial(p.payload_mass, com=(0.0, 0.0, -L), diag=(Ib, Ib, Ib)),
+            _visual("rope", "dark", "cylinder", 0.004, L, xyz=(0.0, 0.0, -L / 2)),
+            _visual("payload", "red", "sphere", 0.06, xyz=(0.0, 0.0, -L)),
+        ),
+    ]
+    joints = [
+        _joint("bridge", "prismatic", "world", "bridge_link", (1, 0, 0), r, (0.0, 0.0, H)),
+        _joint("trolley", "prismatic", "bridge_link", "trolley_link", (0, 1, 0), r),
+        _joint("sway1", "revolute", "trolley_link", "sway1_link", (1, 0, 0), _PI / 2),
+        _joint("sway2", "revolute", "sway1_link", "payload_link", (0, 1, 0), _PI / 2),
+    ]
+    return _robot("overhead_crane", links, joints, ["bridge", "trolley"])
+
+
+@_model(SphericalPendulumPuckParams, "upright spherical pendulum on a puck actuated in x and y")
+def _build_spherical_pendulum_puck(
+    p: SphericalPendulumPuckParams,
+) -> tuple[yourdfpy.Robot, list[str]]:
+    L, r, h, Ib = p.length, p.travel_half_length, p.pivot_height, p.bob_inertia
+    floor = _visual("floor", "ground", "box", 2 * r + 0.6, 2 * r + 0.6, 0.01, xyz=(0, 0, -0.005))
+    links = [
+        _link("world", None, floor),
+        _link("puck_x_link"),
+        _link(
+            "puck_link",
+            _inertial(p.puck_mass),
+            _visual("puck_body", "blue", "cylinder", 0.15, 0.05, xyz=(0.0, 0.0, 0.025)),
+        ),
+        _link("tilt1_link"),
+        _link(
+            "bob_link",
+            _inertial(p.bob_mass, com=(0.0, 0.0, L), diag=(Ib, Ib, Ib)),
+            _visual("pendulum_rod", "dark", "cylinder", 0.008, L, xyz=(0.0, 0.0, L / 2)),
+            _visual("pendulum_bob", "orange", "sphere", 0.04, xyz=(0.0, 0.0, L)),
+        ),
+    ]
+    joints = [
+        _joint("puck_x", "prismatic", "world", "puck_x_link", (1, 0, 0), r),
+        _joint("puck_y", "prismatic", "puck_x_link", "puck_link", (0, 1, 0), r),
+        _joint("tilt1", "revolute", "puck_link", "tilt1_link", (1, 0, 0), _PI / 2, (0, 0, h)),
+        _joint("tilt2", "revolute", "tilt1_link", "bob_link", (0, 1, 0), _PI / 2),
+    ]
+    return _robot("spherical_pendulum_puck", links, joints, ["puck_x", "puck_y"])
+
+
+@_model(
+    TwoMassSpringParams, "two masses and a spring, linear system of Sec. 6.1", _two_mass_options
+)
+def _build_two_mass_spring(p: TwoMassSpringParams) -> tuple[yourdfpy.Robot, list[str]]:
+    r, d = p.travel_half_length, p.spacing
+    coil = _visual(
+        "spring_coil", "green", "cylinder", 0.01, d - 0.1, xyz=(d / 2, 0, 0), rpy=(0, _PI / 2, 0)
+    )
+    links = [
+        _link(
+            "world",
+            None,
+            _visual("wall", "steel", "box", 0.02, 0.3, 0.3, xyz=(-r - 0.15, 0.0, 0.0)),
+            _visual("rail", "ground", "box", 2 * r + d + 0.5, 0.04, 0.01, xyz=(d / 2, 0, -0.055)),
+        ),
+        _link(
+            "mass1_link",
+            _inertial(p.mass1),
+            _visual("mass1_body", "blue", "box", 0.1, 0.1, 0.1),
+            coil,
+        ),
+        _link(
+            "mass2_link", _inertial(p.mass2), _visual("mass2_body", "orange", "box", 0.1, 0.1, 0.1)
+        ),
+    ]
+    joints = [
+        _joint("mass1", "prismatic", "world", "mass1_link", (1, 0, 0), r),
+        _joint("spring", "prismatic", "mass1_link", "mass2_link", (1, 0, 0), r, (d, 0.0, 0.0)),
+    ]
+    return _robot("two_mass_spring", links, joints, ["mass1"])
 
 
 def _spec(name: str) -> ModelSpec:
