@@ -274,48 +274,43 @@ def _ratio(num: FloatArray, den: FloatArray) -> FloatArray:
     return out
 
 
+def _sample(robot: Robot, q: FloatArray, W: FloatArray) -> tuple[FloatArray, ...]:
+    """Pinocchio's quantities at one sample q: M, the squared scaled norms of dM/dq_k over
+    the actuated k (A2) and of dm_aa/dq_k over every k (A3), the A6 slices dm_au/dq_u and
+    dm_aa/dq_u (m s (s + m) numbers), the Hessians of V at q, (q_u, 0) and (0, q_a), grad V
+    at (q_u, 0). ``W`` weighs the squared entries of dM/dq_k in |Lambda dM/dq_k Lambda|_F^2.
+
+    Of the (n, n, n) tensor dM/dq only these reductions and copied slices leave the call:
+    it is freed before the next sample allocates one (reusing the block avoids fresh page
+    faults, which cost as much as the derivatives for n ~ 100)."""
+    s, m = robot.s, robot.m
+    qu0 = np.concatenate([q[:s], np.zeros(m)])
+    D = robot.mass_matrix_derivatives(q)
+    Dk, Dr = D[:, :, s:], D[s:, s:, :]
+    # einsum with three operands runs in one pass without temporaries and without BLAS.
+    return (
+        robot.mass_matrix(q),
+        np.einsum("ij,ijk,ijk->k", W, Dk, Dk),
+        np.einsum("ij,ijk,ijk->k", W[s:, s:], Dr, Dr),
+        D[s:, :s, :s].copy(),  # D_au[i, j, k] = dM_{s+i, j}/dq_k, j, k < s
+        D[s:, s:, :s].copy(),  # D_aau[i, p, k] = dM_{s+i, s+p}/dq_k, k < s
+        robot.potential_hessian(q),
+        robot.potential_hessian(qu0)[:s, :s],
+        robot.potential_hessian(np.concatenate([np.zeros(s), q[s:]])),
+        robot.potential_gradient(qu0),
+    )
+
+
 def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metrics:
-    """Pinocchio's quantities on a chunk of samples Q (B, n), checked finite, reduced to the
-    per-sample residuals: M, the squared scaled norms of dM/dq_k (actuated k) and
-    dm_aa/dq_k, the A6 slices of dM/dq (s > 1), the Hessians of V at q, (q_u, 0) and
-    (0, q_a), grad V at (q_u, 0)."""
+    """Evaluate the Pinocchio quantities on a chunk of samples Q (B, n), check them finite
+    and reduce them to the per-sample residuals."""
     B, n = Q.shape
     s, m = robot.s, robot.m
     L2 = ell[:, None] * ell[None, :]
-    W = L2 * L2  # weights of the squared entries of dM/dq_k in |Lambda dM/dq_k Lambda|_F^2
-    M = np.empty((B, n, n))
-    # Of dM/dq only these enter the checks, reduced sample by sample so that the (n, n, n)
-    # tensor is never stored: the squared scaled norms of dM/dq_k over the actuated k (A2)
-    # and of dm_aa/dq_k over every k (A3), and for A6 (s > 1) the slices dm_au/dq_u and
-    # dm_aa/dq_u, m s (s + m) numbers.
-    sq_M = np.empty((B, m))
-    sq_maa = np.empty((B, n))
-    D_au = np.empty((B, m, s, s))  # D_au[b, i, j, k] = dM_{s+i, j}/dq_k, j, k < s
-    D_aau = np.empty((B, m, m, s))  # D_aau[b, i, p, k] = dM_{s+i, s+p}/dq_k, k < s
-    H = np.empty((B, n, n))
-    Hu0 = np.empty((B, s, s))
-    Ha0 = np.empty((B, n, n))
-    gu0 = np.empty((B, n))
-    for b, q in enumerate(Q):
-        qu0 = np.concatenate([q[:s], np.zeros(m)])
-        q0a = np.concatenate([np.zeros(s), q[s:]])
-        M[b] = robot.mass_matrix(q)
-        D = robot.mass_matrix_derivatives(q)
-        # einsum with three operands runs in one pass without temporaries and without BLAS.
-        sq_M[b] = np.einsum("ij,ijk,ijk->k", W, D[:, :, s:], D[:, :, s:])
-        sq_maa[b] = np.einsum("ij,ijk,ijk->k", W[s:, s:], D[s:, s:, :], D[s:, s:, :])
-        if s > 1:
-            D_au[b] = D[s:, :s, :s]
-            D_aau[b] = D[s:, s:, :s]
-        # Free the (n, n, n) tensor before the next sample allocates one: reusing the block
-        # avoids fresh page faults, which cost as much as the derivatives for n ~ 100.
-        del D
-        H[b] = robot.potential_hessian(q)
-        Hu0[b] = robot.potential_hessian(qu0)[:s, :s]
-        Ha0[b] = robot.potential_hessian(q0a)
-        gu0[b] = robot.potential_gradient(qu0)
+    per_sample = zip(*(_sample(robot, q, L2 * L2) for q in Q), strict=True)
+    arrays = [np.array(x) for x in per_sample]
+    M, sq_M, sq_maa, D_au, D_aau, H, Hu0, Ha0, gu0 = arrays
     # NaN and inf in the derivatives propagate to the squared norms.
-    arrays = (M, sq_M, sq_maa, H, Ha0, gu0) + ((D_au, D_aau) if s > 1 else ())
     finite = np.all([np.isfinite(a.reshape(B, -1)).all(axis=1) for a in arrays], axis=0)
     if not np.all(finite):
         bad = int(np.flatnonzero(~finite)[0])
