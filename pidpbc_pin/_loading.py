@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import os
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +25,10 @@ from .protocols import FloatArray
 #: Effort and velocity limits of the ``pinocchio.Model`` at or beyond this are Pinocchio's
 #: "no limit" (its default is the largest float64).
 PINOCCHIO_NO_LIMIT = 1e300
+
+#: Relative threshold on the smallest eigenvalue of M(q) (relative to its largest diagonal
+#: entry) under which the inertia matrix counts as singular when a robot is built.
+MASS_MATRIX_RTOL = 1e-10
 
 #: Pinocchio joint types of the class (``JointModel.shortname()``) -> kind: one-DOF revolute
 #: (bounded angle), continuous (unbounded angle, ``(cos, sin)`` in the configuration: nq = 2,
@@ -117,6 +121,50 @@ def actuation(
             "actuated, not underactuated; leave at least one joint unactuated"
         )
     return tuple(act), tuple(j for j in joint_names if j not in act)
+
+
+def gravity(value: object) -> FloatArray:
+    """``gravity=``: 3 finite numbers [m/s^2]."""
+    try:
+        g = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError, OverflowError):
+        g = None
+    if g is None or g.shape != (3,) or not np.all(np.isfinite(g)):
+        raise ConfigurationError(
+            f"gravity must be 3 finite numbers [m/s^2] (e.g. (0, 0, -9.81)), got {value!r:.80}"
+        )
+    return g
+
+
+def check_mass_matrix(
+    mass_matrix: Callable[[FloatArray], FloatArray],
+    box: tuple[FloatArray, FloatArray],
+    names: Sequence[str],
+    model: pin.Model,
+    source: str | None,
+) -> None:
+    """Raise URDFError naming the joint and link whose inertia makes M singular: M(q) (paper
+    order, coordinates ``names``) at q = 0 and at 4 seeded samples of ``box``, its smallest
+    eigenvalue against :data:`MASS_MATRIX_RTOL` times its largest diagonal entry."""
+    rng = np.random.default_rng(12345)
+    for q in [np.zeros(len(names))] + [rng.uniform(*box) for _ in range(4)]:
+        M = mass_matrix(q)
+        scale = float(np.max(np.abs(np.diag(M))))
+        w, V = np.linalg.eigh(M)
+        if w[0] > MASS_MATRIX_RTOL * scale:
+            continue
+        jname = names[int(np.argmax(np.abs(V[:, 0])))]
+        bodies = (f for f in model.frames if f.type == pin.FrameType.BODY)
+        link = next((f.name for f in bodies if f.parentJoint == model.getJointId(jname)), "?")
+        raise URDFError(
+            f"the inertia matrix is singular (smallest eigenvalue {w[0]:.3g}, largest "
+            f"diagonal {scale:.3g}) at q = {np.array2string(q, precision=3)}: the bodies "
+            f"moved by joint {jname!r} (child link {link!r}) carry no mass or inertia "
+            "along its axis",
+            source,
+            joint=jname,
+            link=link,
+        )
 
 
 def check_models(model: object, visual_model: object) -> None:

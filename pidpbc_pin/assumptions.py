@@ -232,16 +232,6 @@ def energy_scale(robot: Robot, length: float | None = None) -> float:
     return mass * float(np.linalg.norm(robot.gravity)) * length
 
 
-def _coordinate_scales(robot: Robot, length: float) -> FloatArray:
-    return np.array([length if k == "prismatic" else 1.0 for k in robot.joint_kinds])
-
-
-def _unlimited(robot: Robot) -> FloatArray:
-    """Mask of the coordinates whose joint has no finite position limits (continuous
-    joints and revolute/prismatic joints without usable URDF limits)."""
-    return ~np.isfinite(robot.position_limits()[0])
-
-
 # --------------------------------------------------------------------------- sampling
 @dataclass
 class _Metrics:
@@ -508,7 +498,7 @@ def check_assumptions(
 
     L = length_scale(robot)
     e0 = energy_scale(robot, L)
-    ell = _coordinate_scales(robot, L)
+    ell = np.array([L if k == "prismatic" else 1.0 for k in robot.joint_kinds])  # ell_i
     chunk = max(1, CHUNK_BYTES // (8 * (m * s * (s + m) + 4 * n * n + 2 * n)))
     met = _concat([_evaluate(robot, Q[i : i + chunk], ell, e0) for i in range(0, samples, chunk)])
 
@@ -626,9 +616,10 @@ def _a4(
     names, s = robot.coordinate_names, robot.s
     b = int(np.argmax(met.r4))
     r_cross = float(met.r4[b])
-    unlimited = _unlimited(robot)
     k = robot.spring_stiffness
-    free = [i for i in range(s) if unlimited[i]]
+    # unactuated coordinates whose joint has no finite position limits (continuous joints,
+    # revolute or prismatic joints without usable URDF limits)
+    free = [int(i) for i in np.flatnonzero(~np.isfinite(robot.position_limits()[0][:s]))]
     sliders = [i for i in free if robot.joint_kinds[i] == "prismatic" and k[i] == 0.0]
     r_b, worst_b, why_b, structural_b = 0.0, None, "", False
     if sliders:
@@ -730,10 +721,7 @@ def _a9(robot: Robot, met: _Metrics, Q: FloatArray, ell: FloatArray, e0: float) 
     scale = float(np.max(np.maximum(np.abs(met.lam_min), np.abs(met.lam_max)))) + e0
     pos = float(np.min(met.lam_min))
     neg = float(np.min(-met.lam_max))
-    if pos >= neg:
-        sign, margins = "positive", met.lam_min
-    else:
-        sign, margins = "negative", -met.lam_max
+    sign, margins = ("positive", met.lam_min) if pos >= neg else ("negative", -met.lam_max)
     mu = float(max(pos, neg) / scale) if scale > 0.0 else 0.0
     worst_mu = np.concatenate([Q[int(np.argmin(margins)), :s], np.zeros(m)])
     inj_ok = mu >= TOL_RANK

@@ -368,11 +368,10 @@ class ModelSpec:
         """The parameter dataclass with ``overrides`` applied, each checked."""
         overrides = dict(overrides or {})
         valid = self.parameter_names
-        for key in overrides:
-            if key not in valid:
-                raise ModelParameterError(self.name, key, "unknown parameter", valid)
         values = {}
         for key, value in overrides.items():
+            if key not in valid:
+                raise ModelParameterError(self.name, key, "unknown parameter", valid)
             try:
                 x = float(value)
             except (TypeError, ValueError) as exc:

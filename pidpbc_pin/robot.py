@@ -42,14 +42,9 @@ from numpy.typing import ArrayLike
 
 from . import _loading, _meshes, _urdf, validation
 from ._lazy import lazy_type
-from ._loading import PINOCCHIO_NO_LIMIT, joint_ids
+from ._loading import MASS_MATRIX_RTOL, PINOCCHIO_NO_LIMIT, joint_ids
 from ._urdf import INERTIA_RTOL
-from .errors import (
-    ActuationError,
-    ConfigurationError,
-    ControlUnavailable,
-    URDFError,
-)
+from .errors import ActuationError, ConfigurationError, ControlUnavailable
 from .protocols import FloatArray, IntArray
 
 if TYPE_CHECKING:
@@ -82,10 +77,6 @@ DEFAULT_PRISMATIC_SPAN = 1.0
 #: Position limits larger than this in absolute value [rad] or [m] are treated as "no limit"
 #: (URDF exporters write 1e16, 3.4e38 or 1e30 for an unlimited joint).
 NO_LIMIT = 1e3
-
-#: Relative threshold on the smallest eigenvalue of M(q) (relative to its largest diagonal
-#: entry) under which the inertia matrix counts as singular when a robot is built.
-MASS_MATRIX_RTOL = 1e-10
 
 #: Absolute [rad or m] and relative tolerances of the quadrature of V_N
 #: (:meth:`Robot.coupling_potential`).
@@ -167,18 +158,6 @@ def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     # computed on first use: numpy.polynomial costs tens of ms to import
     x, w = np.polynomial.legendre.leggauss(k)
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
-
-
-def _check_gravity(gravity: object) -> FloatArray:
-    try:
-        g = np.asarray(gravity, dtype=float).reshape(-1)
-    except (TypeError, ValueError, OverflowError):
-        g = None
-    if g is None or g.shape != (3,) or not np.all(np.isfinite(g)):
-        raise ConfigurationError(
-            f"gravity must be 3 finite numbers [m/s^2] (e.g. (0, 0, -9.81)), got {gravity!r:.80}"
-        )
-    return g
 
 
 def _check_spring(jname: str, spec: object) -> Spring:
@@ -281,7 +260,7 @@ class Robot:
         self._zero_force = _read_only(np.zeros(self.n))
 
         if gravity is not None:
-            model.gravity = pin.Motion(np.concatenate([_check_gravity(gravity), np.zeros(3)]))
+            model.gravity = pin.Motion(np.concatenate([_loading.gravity(gravity), np.zeros(3)]))
         self.gravity = _read_only(np.array(model.gravity.linear, dtype=float))
         self._set_springs(springs)
 
@@ -289,7 +268,9 @@ class Robot:
         self._model0 = pin.Model(model)
         self._model0.gravity = pin.Motion.Zero()
         self._data0 = self._model0.createData()
-        self._check_mass_matrix()
+        _loading.check_mass_matrix(
+            self.mass_matrix, self.default_domain(), self.coordinate_names, model, self.source
+        )
 
     def _set_springs(self, springs: Mapping[str, SpringSpec] | None) -> None:
         if springs is not None and not isinstance(springs, Mapping):
@@ -298,15 +279,13 @@ class Robot:
                 f"{type(springs).__name__}: {springs!r:.80}"
             )
         given: dict[str, Spring] = {}
-        k = np.zeros(self.n)
-        rest = np.zeros(self.n)
         for jname, spec in dict(springs or {}).items():
             if not isinstance(jname, str) or jname not in self.coordinate_names:
                 raise ActuationError(f"spring on unknown joint {jname!r}", self.joint_names)
-            sp = _check_spring(jname, spec)
-            given[jname] = sp
-            i = self.coordinate_names.index(jname)
-            k[i], rest[i] = sp.stiffness, sp.rest
+            given[jname] = _check_spring(jname, spec)
+        each = [given.get(c, Spring(0.0)) for c in self.coordinate_names]
+        k = np.array([sp.stiffness for sp in each])
+        rest = np.array([sp.rest for sp in each])
         #: Joint springs, joint name -> frozen :class:`Spring`: a read-only mapping fixed at
         #: construction (the dynamics use the stiffness and rest arrays built from it; build
         #: another robot for other springs).
@@ -674,8 +653,7 @@ class Robot:
         qp = self.configuration_unchecked(q)
         V = float(pin.computePotentialEnergy(self.model, self.data, qp))
         if self._has_springs:
-            d = q - self._rest
-            V += 0.5 * float(np.dot(self._k * d, d))
+            V += 0.5 * float(self.spring_force(q) @ (q - self._rest))
         return V
 
     def potential_gradient(self, q: ArrayLike) -> FloatArray:
@@ -684,8 +662,7 @@ class Robot:
         return self._potential_gradient(q, self.configuration_unchecked(q))
 
     def _potential_gradient(self, q: FloatArray, qp: FloatArray) -> FloatArray:
-        g = self.from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp))
-        g = np.array(g, dtype=float)
+        g = np.array(self.from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp)))
         if self._has_springs:
             g += self._k * (q - self._rest)
         return g
@@ -954,33 +931,6 @@ class Robot:
         if self._urdf_xml is None:
             return None
         return _urdf.normalise(self._urdf_xml, self.source or self.name)[1]
-
-    # ------------------------------------------------------------------ checks
-    def _check_mass_matrix(self) -> None:
-        """Raise URDFError naming the joint/link whose inertia makes M singular."""
-        rng = np.random.default_rng(12345)
-        lo, hi = self.default_domain()
-        qs = [np.zeros(self.n)] + [rng.uniform(lo, hi) for _ in range(4)]
-        for q in qs:
-            M = self._mass_matrix(self.configuration_unchecked(q))
-            scale = max(float(np.max(np.abs(np.diag(M)))), SCALE_FLOOR)
-            w, V = np.linalg.eigh(M)
-            if w[0] > MASS_MATRIX_RTOL * scale:
-                continue
-            i = int(np.argmax(np.abs(V[:, 0])))
-            jname = self.coordinate_names[i]
-            jid = self._joint_id[jname]
-            bodies = (f for f in self.model.frames if f.type == pin.FrameType.BODY)
-            link = next((f.name for f in bodies if f.parentJoint == jid), "?")
-            raise URDFError(
-                f"the inertia matrix is singular (smallest eigenvalue {w[0]:.3g}, largest "
-                f"diagonal {scale:.3g}) at q = {np.array2string(q, precision=3)}: the bodies "
-                f"moved by joint {jname!r} (child link {link!r}) carry no mass or inertia "
-                "along its axis",
-                self.source,
-                joint=jname,
-                link=link,
-            )
 
     # ------------------------------------------------------------------ limits and friction
     def _urdf_limit(self, attribute: str, from_model: FloatArray) -> FloatArray:

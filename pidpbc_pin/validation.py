@@ -380,21 +380,16 @@ def require_inside(
     """Raise :class:`~pidpbc_pin.errors.ConfigurationError` unless ``q`` lies in the box,
     naming each coordinate outside with its value and bound at full precision (so that a
     value past a bound by 1e-9 does not read as inside at four digits)."""
-    lo, hi = box
-    out = [i for i in range(robot.n) if not lo[i] <= q[i] <= hi[i]]
-    if not out:
-        return
     parts = []
-    for i in out:
-        side, b = ("below the lower", lo[i]) if q[i] < lo[i] else ("above the upper", hi[i])
-        parts.append(
-            f"{robot.coordinate_names[i]} = {float(q[i])!r} is {side} bound {float(b)!r} "
-            f"(by {abs(float(q[i]) - float(b)):.3g})"
+    for c, x, low, up in zip(robot.coordinate_names, map(float, q), *box, strict=True):
+        if not low <= x <= up:
+            side, b = ("below the lower", float(low)) if x < low else ("above the upper", float(up))
+            parts.append(f"{c} = {x!r} is {side} bound {b!r} (by {abs(x - b):.3g})")
+    if parts:
+        raise ConfigurationError(
+            f"the domain must contain {what}: " + "; ".join(parts) + " (omit the domain for "
+            f"one centred on {what})"
         )
-    raise ConfigurationError(
-        f"the domain must contain {what}: " + "; ".join(parts) + " (omit the domain for one "
-        f"centred on {what})"
-    )
 
 
 def positive(
