@@ -24,6 +24,10 @@ URDF cannot describe, are added through the ``springs`` argument.
 Pinocchio ignores URDF ``<dynamics damping friction>`` in ``aba``; so do the model's
 methods. The simulation engine applies the plant's damping explicitly
 (:attr:`Robot.damping_coefficients`).
+
+The constructors' work (reading and checking the URDF, the joint kinds, the actuation, the
+visual geometry, the load-time checks) is done by functions of :mod:`pidpbc_pin._loading`;
+this module holds the robot's quantities.
 """
 
 from __future__ import annotations
