@@ -1,6 +1,7 @@
 """Loading a robot: the arguments of :class:`~pidpbc_pin.robot.Robot` from a URDF, an
-``example-robot-data`` name or Pinocchio objects, the joint and actuation checks, the
-visual geometry and the URDF's declared limits.
+``example-robot-data`` name or Pinocchio objects, the argument, joint and actuation checks,
+the load-time check that M(q) is not singular, the visual geometry and the URDF's declared
+limits.
 
 :class:`~pidpbc_pin.robot.Robot`'s constructors call these functions; nothing here imports
 the class (the import runs one way: ``robot`` -> ``_loading`` -> ``_urdf``, ``_meshes``).
