@@ -297,8 +297,8 @@ def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metri
     B, n = Q.shape
     s, m = robot.s, robot.m
     L2 = ell[:, None] * ell[None, :]
-    per_sample = zip(*(_sample(robot, q, L2 * L2) for q in Q), strict=True)
-    arrays = [np.array(x) for x in per_sample]
+    # each quantity stacked over the chunk (the per-sample arrays are freed after this line)
+    arrays = [np.array(x) for x in zip(*(_sample(robot, q, L2 * L2) for q in Q), strict=True)]
     M, sq_M, sq_maa, D_au, D_aau, H, Hu0, Ha0, gu0 = arrays
     # NaN and inf in the derivatives propagate to the squared norms.
     finite = np.all([np.isfinite(a.reshape(B, -1)).all(axis=1) for a in arrays], axis=0)
@@ -499,7 +499,8 @@ def check_assumptions(
     L = length_scale(robot)
     e0 = energy_scale(robot, L)
     ell = np.array([L if k == "prismatic" else 1.0 for k in robot.joint_kinds])  # ell_i
-    chunk = max(1, CHUNK_BYTES // (8 * (m * s * (s + m) + 4 * n * n + 2 * n)))
+    # 8 bytes a number, twice: the per-sample arrays and their stacks exist at once
+    chunk = max(1, CHUNK_BYTES // (16 * (m * s * (s + m) + 4 * n * n + 2 * n)))
     met = _concat([_evaluate(robot, Q[i : i + chunk], ell, e0) for i in range(0, samples, chunk)])
 
     results = [
