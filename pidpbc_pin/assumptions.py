@@ -503,13 +503,15 @@ def check_assumptions(
     chunk = max(1, CHUNK_BYTES // (16 * (m * s * (s + m) + 4 * n * n + 2 * n)))
     met = _concat([_evaluate(robot, Q[i : i + chunk], ell, e0) for i in range(0, samples, chunk)])
 
+    unused = np.zeros(samples, dtype=int)
     results = [
         _a1(robot, tol),
-        _dependence("A2", robot, met.r2, met.k2, Q, L, tol),
-        _dependence("A3", robot, met.r3, met.k3, Q, L, tol),
+        _sampled("A2", robot, met.r2, met.k2, Q, L, tol),
+        _sampled("A3", robot, met.r3, met.k3, Q, L, tol),
         _a4(robot, met, Q, ell, e0, tol),
-        _a6(robot, met, Q, tol),
-        _a8(robot, met, Q, tol),
+        _sampled("A6", robot, met.r6, s + met.i6, Q, L, tol) if s > 1 else _a6_structural(tol),
+        # V_a is sampled at (0, q_a)
+        _sampled("A8", robot, met.r8, unused, np.where(np.arange(n) < s, 0.0, Q), L, tol),
         _a9(robot, met, Q, ell, e0),
     ]
     report = AssumptionReport(
@@ -577,8 +579,8 @@ def _a1(robot: Robot, tol: float) -> AssumptionResult:
     )
 
 
-#: The messages of A2 and A3 when they hold and when they fail.
-_DEPENDENCE_MESSAGES = {
+#: The messages of A2, A3, A6 and A8 when they hold and when they fail.
+_MESSAGES = {
     "A2": (
         "M does not depend on q_a: max |dM/dq_a|/|M| = {r:.3g} on {N} samples",
         "M depends on actuated {k!r}: |dM/dq_{k}|/|M| = {r:.3g} {unit} at the worst sample",
@@ -587,10 +589,20 @@ _DEPENDENCE_MESSAGES = {
         "m_aa is constant: max |dm_aa/dq|/|m_aa| = {r:.3g} on {N} samples",
         "m_aa varies with {k!r}: |dm_aa/dq_{k}|/|m_aa| = {r:.3g} {unit} at the worst sample",
     ),
+    "A6": (
+        "Jacobians of the rows of m_aa^-1 m_au w.r.t. q_u are symmetric: max asymmetry "
+        "{r:.3g} on {N} samples",
+        "row {k!r} of m_aa^-1 m_au is not a gradient field: |J - J^T|/(|J| + |row|) = {r:.3g} "
+        "at the worst sample",
+    ),
+    "A8": (
+        "V_a is affine: max |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} on {N} samples",
+        "V_a is not affine: |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} at the worst sample",
+    ),
 }
 
 
-def _dependence(
+def _sampled(
     name: str,
     robot: Robot,
     residuals: FloatArray,
@@ -599,9 +611,9 @@ def _dependence(
     L: float,
     tol: float,
 ) -> AssumptionResult:
-    """A2 or A3 from the per-sample residuals and the coordinate k of each (the worst
-    sample's k and its unit named when the assumption fails)."""
-    holds, fails = _DEPENDENCE_MESSAGES[name]
+    """A2, A3, A6 or A8 from the per-sample residuals at the points Q and the coordinate k
+    of each (the worst sample's k and its unit named when the assumption fails)."""
+    holds, fails = _MESSAGES[name]
     b = int(np.argmax(residuals))
     r = float(residuals[b])
     ki = int(worst_k[b])
@@ -609,6 +621,15 @@ def _dependence(
     k = robot.coordinate_names[ki]
     msg = holds.format(r=r, N=len(Q)) if r <= tol else fails.format(r=r, k=k, unit=unit)
     return _result(name, r <= tol, r, tol, Q[b], msg)
+
+
+def _a6_structural(tol: float) -> AssumptionResult:
+    return _structural(
+        "A6",
+        tol,
+        "s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is 1 x 1, hence "
+        "symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
+    )
 
 
 def _a4(
@@ -659,41 +680,6 @@ def _a4(
     if r_b > r_cross:
         return _result("A4", holds, r_b, tol, worst_b, msg, structural=structural_b)
     return _result("A4", holds, r_cross, tol, Q[b], msg)
-
-
-def _a6(robot: Robot, met: _Metrics, Q: FloatArray, tol: float) -> AssumptionResult:
-    s = robot.s
-    if s == 1:
-        return _structural(
-            "A6",
-            tol,
-            "s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is 1 x 1, hence "
-            "symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
-        )
-    b = int(np.argmax(met.r6))
-    r = float(met.r6[b])
-    if r <= tol:
-        msg = (
-            f"Jacobians of the rows of m_aa^-1 m_au w.r.t. q_u are symmetric: max "
-            f"asymmetry {r:.3g} on {len(Q)} samples"
-        )
-    else:
-        msg = (
-            f"row {robot.coordinate_names[s + int(met.i6[b])]!r} of m_aa^-1 m_au is not a "
-            f"gradient field: |J - J^T|/(|J| + |row|) = {r:.3g} at the worst sample"
-        )
-    return _result("A6", r <= tol, r, tol, Q[b], msg)
-
-
-def _a8(robot: Robot, met: _Metrics, Q: FloatArray, tol: float) -> AssumptionResult:
-    b = int(np.argmax(met.r8))
-    r = float(met.r8[b])
-    if r <= tol:
-        msg = f"V_a is affine: max |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} on {len(Q)} samples"
-    else:
-        msg = f"V_a is not affine: |d2V_a/dq_a2|/(|H| + E0) = {r:.3g} at the worst sample"
-    worst = np.concatenate([np.zeros(robot.s), Q[b, robot.s :]])
-    return _result("A8", r <= tol, r, tol, worst, msg)
 
 
 def _scaled_mau(robot: Robot, q: FloatArray, ell: FloatArray) -> FloatArray:

@@ -202,6 +202,13 @@ class Robot:
         load_notes: what loading changed or reported (a default XML namespace removed, an
             undeclared ``world`` link added, Pinocchio's warnings...).
         gravity: gravity vector [m/s^2] in the world frame (read-only).
+        urdf_xml: the URDF text the robot was built from, as read (decoded, before the
+            changes listed in ``load_notes``); ``None`` for :meth:`from_model`.
+        package_dirs: directories that resolve ``package://`` mesh URIs (visuals only):
+            those given, then the URDF file's own directory.
+        max_mesh_bytes: largest mesh, material or texture file read for this robot
+            [bytes] (visuals and MuJoCo's geometry alike); checked with ``stat`` before a
+            file is opened.
         springs: joint springs, name -> frozen :class:`Spring`, a read-only mapping fixed at
             construction (``Robot.from_urdf(..., springs=...)`` builds one with others).
         name: robot name.
@@ -228,10 +235,10 @@ class Robot:
         self.model = model
         self.name = _loading.optional_text("name", name) or model.name
         self.source = _loading.optional_text("source", source)
-        self._urdf_xml = _loading.optional_text("urdf_xml", urdf_xml)
-        self._package_dirs = _loading.texts("package_dirs", package_dirs, paths=True)
+        self.urdf_xml = _loading.optional_text("urdf_xml", urdf_xml)
+        self.package_dirs = _loading.texts("package_dirs", package_dirs, paths=True)
         self._visual_model: pin.GeometryModel | None = visual_model
-        self._max_mesh_bytes = _loading.mesh_cap(max_mesh_bytes)
+        self.max_mesh_bytes = _loading.mesh_cap(max_mesh_bytes)
         self._mesh_folder: _meshes.MeshFolder | None = None
         #: What loading changed or reported (namespace removed, world link added,
         #: Pinocchio's messages...), in order.
@@ -586,34 +593,26 @@ class Robot:
         ``(-inf, inf)`` for a continuous joint and for a joint whose limits are not usable:
         non-finite, larger than :data:`NO_LIMIT` in absolute value, or lower >= upper.
         """
-        lo = np.full(self.n, -np.inf)
-        hi = np.full(self.n, np.inf)
         model = self.model
-        for i, (c, kind) in enumerate(zip(self.coordinate_names, self.joint_kinds, strict=True)):
-            if kind == "continuous":
-                continue
-            iq = model.joints[self._joint_id[c]].idx_q
-            low = float(model.lowerPositionLimit[iq])
-            up = float(model.upperPositionLimit[iq])
-            if abs(low) < NO_LIMIT and abs(up) < NO_LIMIT and up > low:  # False for NaN
-                lo[i], hi[i] = low, up
-        return lo, hi
+        iq = [model.joints[self._joint_id[c]].idx_q for c in self.coordinate_names]
+        low, up = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+        # the comparisons are False for NaN
+        usable = (np.abs(low) < NO_LIMIT) & (np.abs(up) < NO_LIMIT) & (up > low)
+        usable &= np.array(self.joint_kinds) != "continuous"
+        return np.where(usable, low, -np.inf), np.where(usable, up, np.inf)
 
     def gradient_scale(self) -> float:
         """Largest |grad V(q)| over :data:`GRADIENT_SCALE_SAMPLES` seeded samples of the
         default domain [N m or N] (at least :data:`SCALE_FLOOR`): the scale of the relative
         equilibrium tolerance (eq. (25) [nabvu1]). Computed once (gravity and springs are fixed).
         """
-        scale = self.__dict__.get("_gradient_scale")
-        if scale is None:
+        if "_gradient_scale" not in self.__dict__:
             lo, hi = self.default_domain()
             rng = np.random.default_rng(0)
-            vals = [
-                float(np.linalg.norm(self.potential_gradient(rng.uniform(lo, hi))))
-                for _ in range(GRADIENT_SCALE_SAMPLES)
-            ]
-            scale = self.__dict__["_gradient_scale"] = max(max(vals), GRADIENT_SCALE_FLOOR)
-        return float(scale)
+            Q = rng.uniform(lo, hi, size=(GRADIENT_SCALE_SAMPLES, self.n))
+            largest = max(float(np.linalg.norm(self.potential_gradient(q))) for q in Q)
+            self.__dict__["_gradient_scale"] = max(largest, GRADIENT_SCALE_FLOOR)
+        return float(self.__dict__["_gradient_scale"])
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
@@ -645,10 +644,10 @@ class Robot:
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """Coriolis matrix C(q, v) from Christoffel symbols (``pin.computeCoriolisMatrix``)."""
         q = self.check_vector(q)
-        v = self.check_vector(v, "v")
-        C = pin.computeCoriolisMatrix(
-            self.model, self.data, self.configuration_unchecked(q), self.to_tangent(v)
-        )
+        return self._coriolis(self.configuration_unchecked(q), self.check_vector(v, "v"))
+
+    def _coriolis(self, qp: FloatArray, v: FloatArray) -> FloatArray:
+        C = pin.computeCoriolisMatrix(self.model, self.data, qp, self.to_tangent(v))
         return self.permute_matrix(np.array(C))
 
     def potential_energy(self, q: ArrayLike) -> float:
@@ -681,12 +680,9 @@ class Robot:
         """
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
-        model, data = self.model, self.data
         qp = self.configuration_unchecked(q)
-        M = symmetrize_upper(pin.crba(model, data, qp))
-        C = np.array(pin.computeCoriolisMatrix(model, data, qp, self.to_tangent(v)))
-        grad_V = self._potential_gradient(q, qp)
-        return DynamicTerms(self.permute_matrix(M), self.permute_matrix(C), grad_V, self.s)
+        M = self._mass_matrix(qp)
+        return DynamicTerms(M, self._coriolis(qp, v), self._potential_gradient(q, qp), self.s)
 
     def pinocchio_terms(
         self, q: FloatArray, v: FloatArray
@@ -722,10 +718,8 @@ class Robot:
         q = self.check_vector(q)
         qp = self.configuration_unchecked(q)
         H = pin.computeGeneralizedGravityDerivatives(self.model, self.data, qp)
-        H = self.permute_matrix(np.array(H))
-        if self._has_springs:
-            H = H + np.diag(self._k)
-        return H
+        # np.diag(k) is all zeros without springs
+        return self.permute_matrix(np.array(H)) + np.diag(self._k)
 
     def mass_matrix_derivatives(self, q: ArrayLike) -> FloatArray:
         """dM/dq as an array ``D`` of shape (n, n, n) with ``D[:, :, k] = dM/dq_k``.
@@ -900,29 +894,11 @@ class Robot:
                 self.model,
                 self._visual_model,
                 self.model_xml,
-                self._package_dirs,
-                self._max_mesh_bytes,
+                self.package_dirs,
+                self.max_mesh_bytes,
                 self.source or self.name,
             )
         return self._visual_model
-
-    @property
-    def package_dirs(self) -> tuple[str, ...]:
-        """Directories that resolve ``package://`` mesh URIs (visuals only): those given,
-        then the URDF file's own directory."""
-        return self._package_dirs
-
-    @property
-    def max_mesh_bytes(self) -> int:
-        """Largest mesh, material or texture file read for this robot [bytes] (visuals and
-        MuJoCo's geometry alike); checked with ``stat`` before a file is opened."""
-        return int(self._max_mesh_bytes)
-
-    @property
-    def urdf_xml(self) -> str | None:
-        """The URDF text the robot was built from, as read (decoded, before the changes
-        listed in :attr:`load_notes`); ``None`` for :meth:`from_model`."""
-        return self._urdf_xml
 
     @functools.cached_property
     def model_xml(self) -> str | None:
@@ -932,15 +908,15 @@ class Robot:
         missing or placeholder limits opened). The model, the visuals and the joint limits
         are all read from it; another consumer of the URDF (e.g. another simulator) should
         read it too. ``None`` for :meth:`from_model`."""
-        if self._urdf_xml is None:
+        if self.urdf_xml is None:
             return None
-        return _urdf.normalise(self._urdf_xml, self.source or self.name)[1]
+        return _urdf.normalise(self.urdf_xml, self.source or self.name)[1]
 
     # ------------------------------------------------------------------ limits and friction
     def _urdf_limit(self, attribute: str, from_model: FloatArray) -> FloatArray:
         """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none
         (the URDF read once per attribute, a copy of the values returned)."""
-        if self._urdf_xml is None:
+        if self.urdf_xml is None:
             vals = self.from_tangent(np.asarray(from_model, dtype=float))
             usable = np.isfinite(vals) & (vals > 0.0) & (vals < PINOCCHIO_NO_LIMIT)
             return np.where(usable, vals, np.inf)

@@ -318,18 +318,13 @@ def centred_domain(robot: LimitedRobotLike, centre: object = None) -> tuple[Floa
     if centre is None:
         return lo, hi
     c = state_vector(robot, centre, "q*")
+    span = (hi - lo) / 2.0
+    tol = LIMIT_ROUNDING * np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    lo = np.where((lo - tol <= c) & (c < lo), c, lo)
+    hi = np.where((hi < c) & (c <= hi + tol), c, hi)
+    # a joint without usable limits: the default box's half-width either side of q*_i
     limited = np.isfinite(robot.position_limits()[0])
-    for i in range(robot.n):
-        if not limited[i]:
-            span = (hi[i] - lo[i]) / 2.0
-            lo[i], hi[i] = c[i] - span, c[i] + span
-            continue
-        tol = LIMIT_ROUNDING * max(1.0, abs(lo[i]), abs(hi[i]))
-        if lo[i] - tol <= c[i] < lo[i]:
-            lo[i] = c[i]
-        if hi[i] < c[i] <= hi[i] + tol:
-            hi[i] = c[i]
-    return lo, hi
+    return np.where(limited, lo, c - span), np.where(limited, hi, c + span)
 
 
 def domain(
