@@ -58,7 +58,7 @@ import numpy as np
 from . import validation
 from .errors import ConfigurationError, NotInClassError, PidPbcError, URDFError
 from .protocols import ArrayLike, DomainLike, FloatArray, IntArray, SeedLike
-from .reports import AssumptionResult, CheckReport, domain_text
+from .reports import AssumptionResult, CheckReport, _fail, domain_text
 from .robot import Robot
 
 __all__ = [
@@ -147,10 +147,7 @@ class AssumptionReport(CheckReport):
         super().__post_init__()
         notes = self.load_notes
         if not isinstance(notes, tuple) or not all(isinstance(n, str) for n in notes):
-            raise ConfigurationError(
-                "AssumptionReport(load_notes=...) must be a tuple of str, got "
-                f"{type(notes).__name__} {notes!r:.60}"
-            )
+            raise _fail("AssumptionReport", "load_notes", "a tuple of str", notes)
         for name in ("s", "m"):
             validation.integer(f"AssumptionReport({name}=...)", getattr(self, name))
         for name in ("length_scale", "energy_scale"):
@@ -759,9 +756,6 @@ def _a9(robot: Robot, met: _Metrics, Q: FloatArray, ell: FloatArray, e0: float) 
         msg = f"rank part fails: {rank_msg} (injectivity: {inj_msg})"
     else:
         msg = f"injectivity part fails: {inj_msg} (rank: {rank_msg})"
-    holds = rank_ok and inj_ok
-    if s > m:  # decided by the sizes alone, whatever the samples say about V_u
-        return _result("A9", False, 0.0, TOL_RANK, None, msg, ">=", structural=True)
-    if rho <= mu:
-        return _result("A9", holds, rho, TOL_RANK, worst_rho, msg, ">=")
-    return _result("A9", holds, mu, TOL_RANK, worst_mu, msg, ">=")
+    # s > m: decided by the sizes alone (rho = 0), whatever the samples say about V_u
+    r, worst = (rho, worst_rho) if rho <= mu or s > m else (mu, worst_mu)
+    return _result("A9", rank_ok and inj_ok, r, TOL_RANK, worst, msg, ">=", structural=s > m)

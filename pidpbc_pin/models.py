@@ -478,16 +478,15 @@ def _visual(
     """A visual of one primitive: ``"box"`` (size x, y, z), ``"cylinder"`` (radius, length;
     URDF cylinders lie along the z axis of their frame) or ``"sphere"`` (radius) [m]."""
     if shape == "box":
-        geometry = yourdfpy.Geometry(box=yourdfpy.Box(size=np.array(size, dtype=float)))
+        primitive = yourdfpy.Box(size=np.array(size, dtype=float))
     elif shape == "cylinder":
-        cylinder = yourdfpy.Cylinder(radius=float(size[0]), length=float(size[1]))
-        geometry = yourdfpy.Geometry(cylinder=cylinder)
+        primitive = yourdfpy.Cylinder(radius=float(size[0]), length=float(size[1]))
     else:
-        geometry = yourdfpy.Geometry(sphere=yourdfpy.Sphere(radius=float(size[0])))
+        primitive = yourdfpy.Sphere(radius=float(size[0]))
     return yourdfpy.Visual(
         name=name,
         origin=_pose(xyz, rpy),
-        geometry=geometry,
+        geometry=yourdfpy.Geometry(**{shape: primitive}),
         material=yourdfpy.Material(name=color, color=yourdfpy.Color(rgba=np.array(_COLORS[color]))),
     )
 

@@ -556,11 +556,7 @@ class Robot:
 
     def minimal_coordinates(self, q_pin: ArrayLike) -> FloatArray:
         """Inverse of :meth:`configuration`: angles in (-pi, pi] for continuous joints."""
-        q_pin = np.asarray(q_pin, dtype=float)
-        if q_pin.shape != (self.model.nq,):
-            raise ConfigurationError(
-                f"Pinocchio configuration has shape {q_pin.shape}; expected ({self.model.nq},)"
-            )
+        q_pin = validation.vector("Pinocchio configuration", q_pin, self.model.nq)
         return self.from_tangent(pin.difference(self.model, self._neutral, q_pin))
 
     def split(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
