@@ -391,13 +391,12 @@ class ModelSpec:
         """URDF XML of the model for a parameter dataclass."""
         robot, actuated = self.build(params)
         opts = self.options(params)
-        extras = {"actuated joints (transmissions)": ", ".join(actuated)}
+        extras = [f"actuated joints (transmissions): {', '.join(actuated)}"]
         if "springs" in opts:
-            extras["joint springs, not expressible in URDF (joint: stiffness)"] = ", ".join(
-                f"{j}: {k!r}" for j, k in opts["springs"].items()
-            )
+            springs = ", ".join(f"{j}: {k!r}" for j, k in opts["springs"].items())
+            extras.append(f"joint springs, not expressible in URDF (joint: stiffness): {springs}")
         if "gravity" in opts:
-            extras["gravity [m/s^2]"] = repr(tuple(opts["gravity"]))
+            extras.append(f"gravity [m/s^2]: {tuple(opts['gravity'])!r}")
         # yourdfpy's writer, then the transmissions and a header comment
         urdf = yourdfpy.URDF(robot=robot, build_scene_graph=False, load_meshes=False)
         if not urdf.validate():
@@ -413,7 +412,7 @@ class ModelSpec:
                 f"  {f.name} = {getattr(params, f.name)!r} [{_unit(f.name)}]"
                 for f in fields(params)
             ),
-            *(f"{key}: {value}" for key, value in extras.items()),
+            *extras,
             f"pidpbc_pin.load_model({self.name!r}) passes gravity and springs to the Robot.",
         ]
         root.addprevious(etree.Comment("\n  " + "\n  ".join(lines) + "\n"))
