@@ -212,6 +212,13 @@ class Robot:
         springs: joint springs, name -> frozen :class:`Spring`, a read-only mapping fixed at
             construction (``Robot.from_urdf(..., springs=...)`` builds one with others).
         name: robot name.
+        velocity_index: Pinocchio velocity index of each coordinate, (n,) read-only: entry
+            i of q in the paper's order is entry ``velocity_index[i]`` of Pinocchio's
+            tangent vector.
+        has_springs: True when some joint spring has a nonzero stiffness.
+        spring_stiffness: stiffness k of each coordinate's spring, (n,) read-only [N/m] or
+            [N m/rad].
+        spring_rest: rest position of each coordinate's spring, (n,) read-only [m] or [rad].
     """
 
     def __init__(
@@ -258,12 +265,12 @@ class Robot:
         # idx[i] = Pinocchio velocity index of our coordinate i.
         self._joint_id = joint_ids(model)
         idx = [model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names]
-        self._idx = _read_only(np.array(idx))
-        self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
-        self._inv_idx = _read_only(np.argsort(self._idx))
+        self.velocity_index: IntArray = _read_only(np.array(idx))
+        self._identity_order = bool(np.all(self.velocity_index == np.arange(self.n)))
+        self._inv_idx = _read_only(np.argsort(self.velocity_index))
         # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
-        pa = self._idx[self.s :][:, None]
-        pu = self._idx[: self.s][None, :]
+        pa = self.velocity_index[self.s :][:, None]
+        pu = self.velocity_index[: self.s][None, :]
         self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
         self._plain_config = model.nq == model.nv  # no continuous joint
@@ -301,8 +308,8 @@ class Robot:
         #: construction (the dynamics use the stiffness and rest arrays built from it; build
         #: another robot for other springs).
         self.springs: Mapping[str, Spring] = types.MappingProxyType(given)
-        self._k, self._rest = _read_only(k), _read_only(rest)
-        self._has_springs = bool(np.any(k != 0.0))
+        self.spring_stiffness, self.spring_rest = _read_only(k), _read_only(rest)
+        self.has_springs = bool(np.any(k != 0.0))
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -493,17 +500,12 @@ class Robot:
 
     def from_tangent(self, x: FloatArray) -> FloatArray:
         """A vector (n,) from Pinocchio's velocity order to the paper's order (no checks)."""
-        return x if self._identity_order else x[self._idx]
+        return x if self._identity_order else x[self.velocity_index]
 
     def permute_matrix(self, mat: FloatArray) -> FloatArray:
         """A matrix (n, n) from Pinocchio's velocity order to the paper's, rows and columns."""
-        return mat if self._identity_order else mat[np.ix_(self._idx, self._idx)]
-
-    @property
-    def velocity_index(self) -> IntArray:
-        """Pinocchio velocity index of each coordinate, (n,) read-only: entry i of q in the
-        paper's order is entry ``velocity_index[i]`` of Pinocchio's tangent vector."""
-        return self._idx
+        i = self.velocity_index
+        return mat if self._identity_order else mat[np.ix_(i, i)]
 
     @property
     def tangent_index(self) -> IntArray | None:
@@ -517,24 +519,9 @@ class Robot:
         not the coordinates (nv) and :meth:`configuration` calls ``pin.integrate``."""
         return not self._plain_config
 
-    @property
-    def has_springs(self) -> bool:
-        """True when some joint spring has a nonzero stiffness."""
-        return self._has_springs
-
-    @property
-    def spring_stiffness(self) -> FloatArray:
-        """Stiffness k of each coordinate's spring, (n,) read-only [N/m] or [N m/rad]."""
-        return self._k
-
-    @property
-    def spring_rest(self) -> FloatArray:
-        """Rest position of each coordinate's spring, (n,) read-only [m] or [rad]."""
-        return self._rest
-
     def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
-        return self._k * (q - self._rest)
+        return self.spring_stiffness * (q - self.spring_rest)
 
     def configuration(self, q: ArrayLike) -> FloatArray:
         """Pinocchio configuration vector (size ``model.nq``) of minimal coordinates q.
@@ -626,7 +613,8 @@ class Robot:
         for k, q in enumerate(qs):
             U[k] = pin.crba(model, data, self.configuration_unchecked(q))
         M = symmetrize_upper(U)
-        return M if self._identity_order else M[:, self._idx][:, :, self._idx]
+        i = self.velocity_index
+        return M if self._identity_order else M[:, i][:, :, i]
 
     def _mass_matrix(self, qp: FloatArray) -> FloatArray:
         return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
@@ -651,8 +639,8 @@ class Robot:
         q = self.check_vector(q)
         qp = self.configuration_unchecked(q)
         V = float(pin.computePotentialEnergy(self.model, self.data, qp))
-        if self._has_springs:
-            V += 0.5 * float(self.spring_force(q) @ (q - self._rest))
+        if self.has_springs:
+            V += 0.5 * float(self.spring_force(q) @ (q - self.spring_rest))
         return V
 
     def potential_gradient(self, q: ArrayLike) -> FloatArray:
@@ -662,8 +650,8 @@ class Robot:
 
     def _potential_gradient(self, q: FloatArray, qp: FloatArray) -> FloatArray:
         g = np.array(self.from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp)))
-        if self._has_springs:
-            g += self._k * (q - self._rest)
+        if self.has_springs:
+            g += self.spring_force(q)
         return g
 
     def terms(self, q: ArrayLike, v: ArrayLike) -> DynamicTerms:
@@ -706,7 +694,7 @@ class Robot:
         Mu = pin.crba(model, data, qp)
         C = pin.computeCoriolisMatrix(model, data, qp, vt)
         gp = pin.computeGeneralizedGravity(model, data, qp)
-        spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
+        spring = self.spring_force(q) if self.has_springs else self._zero_force
         return Mu, C, gp, spring
 
     def potential_hessian(self, q: ArrayLike) -> FloatArray:
@@ -715,7 +703,7 @@ class Robot:
         qp = self.configuration_unchecked(q)
         H = pin.computeGeneralizedGravityDerivatives(self.model, self.data, qp)
         # np.diag(k) is all zeros without springs
-        return self.permute_matrix(np.array(H)) + np.diag(self._k)
+        return self.permute_matrix(np.array(H)) + np.diag(self.spring_stiffness)
 
     def mass_matrix_derivatives(self, q: ArrayLike) -> FloatArray:
         """dM/dq as an array ``D`` of shape (n, n, n) with ``D[:, :, k] = dM/dq_k``.
@@ -730,7 +718,8 @@ class Robot:
         zero = np.zeros(n)
         for j, a in enumerate(np.eye(n)):
             D[:, j, :] = pin.computeRNEADerivatives(self._model0, self._data0, qp, zero, a)[0]
-        return D if self._identity_order else D[np.ix_(self._idx, self._idx, self._idx)]
+        i = self.velocity_index
+        return D if self._identity_order else D[np.ix_(i, i, i)]
 
     def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """Accelerations qdd (n,) for actuated forces tau (m,), by ``pin.aba`` (eq. (1) [lagr])."""
@@ -747,8 +736,8 @@ class Robot:
         """qdd (n,) under a generalised force (n,) on every coordinate, paper order, by
         ``pin.aba`` (the springs' force is subtracted here). No checks: the plant's hot
         path; q, v, gen_force are finite float64 vectors (n,) (see :meth:`check_vector`)."""
-        if self._has_springs:
-            gen_force = gen_force - self._k * (q - self._rest)
+        if self.has_springs:
+            gen_force = gen_force - self.spring_force(q)
         qdd = pin.aba(
             self.model,
             self.data,
@@ -997,7 +986,7 @@ class Robot:
         the cost of the three calls (reading ``data.M``, ``data.C``, ``data.g``). No checks.
         """
         data = self.data
-        spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
+        spring = self.spring_force(q) if self.has_springs else self._zero_force
         return data.M, data.C, data.g, spring
 
     def to_iosystem(self, *, damping: bool = True, name: str | None = None) -> NonlinearIOSystem:
