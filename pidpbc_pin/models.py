@@ -524,10 +524,7 @@ def _joint(
         origin=None if xyz is None else _pose(xyz),
         axis=np.array([float(a) for a in axis]),
         limit=yourdfpy.Limit(
-            effort=0.0,
-            velocity=_VELOCITY_LIMIT,
-            lower=None if span is None else -span,
-            upper=span,
+            effort=0.0, velocity=_VELOCITY_LIMIT, lower=None if span is None else -span, upper=span
         ),
     )
 

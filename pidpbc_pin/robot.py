@@ -215,6 +215,9 @@ class Robot:
         velocity_index: Pinocchio velocity index of each coordinate, (n,) read-only: entry
             i of q in the paper's order is entry ``velocity_index[i]`` of Pinocchio's
             tangent vector.
+        has_continuous_joints: True when some joint is continuous, so that Pinocchio's
+            configuration (nq) is not the coordinates (nv) and :meth:`configuration` calls
+            ``pin.integrate``.
         has_springs: True when some joint spring has a nonzero stiffness.
         spring_stiffness: stiffness k of each coordinate's spring, (n,) read-only [N/m] or
             [N m/rad].
@@ -273,7 +276,7 @@ class Robot:
         pu = self.velocity_index[: self.s][None, :]
         self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
-        self._plain_config = model.nq == model.nv  # no continuous joint
+        self.has_continuous_joints = model.nq != model.nv
         self._neutral = pin.neutral(model)
         self._zero_force = _read_only(np.zeros(self.n))
 
@@ -513,12 +516,6 @@ class Robot:
         Pinocchio's order), or ``None`` when both orders are the same."""
         return None if self._identity_order else self._inv_idx
 
-    @property
-    def has_continuous_joints(self) -> bool:
-        """True when some joint is continuous, so that Pinocchio's configuration (nq) is
-        not the coordinates (nv) and :meth:`configuration` calls ``pin.integrate``."""
-        return not self._plain_config
-
     def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
         return self.spring_stiffness * (q - self.spring_rest)
@@ -536,7 +533,7 @@ class Robot:
         """:meth:`configuration` of a finite float64 vector (n,) (not checked: the hot path
         of the controller and the engine, after :meth:`check_vector`)."""
         dq = self.to_tangent(q)
-        if self._plain_config:
+        if not self.has_continuous_joints:
             # the gather of a permuted order is already a fresh array
             return dq if dq is not q else np.array(dq, dtype=float)
         return pin.integrate(self.model, self._neutral, dq)
@@ -687,7 +684,7 @@ class Robot:
         else:
             inv = self._inv_idx
             dq, vt = q[inv], v[inv]
-        if self._plain_config:
+        if not self.has_continuous_joints:
             qp = np.array(dq, dtype=float) if dq is q else dq
         else:
             qp = pin.integrate(model, self._neutral, dq)
