@@ -352,11 +352,10 @@ def visual_geometry(
 def declared_limits(xml: str, names: Sequence[str], attribute: str, source: str) -> FloatArray:
     """``<limit attribute=...>`` of the URDF document per coordinate of ``names``, its
     absolute value; inf where none is declared or the value is Pinocchio's "no limit"."""
-    given: dict[str, float] = {}
+    usable: dict[str, float] = {}
     for joint in _urdf.parse_xml(xml, source).findall("joint"):
         lim = joint.find("limit")
         val = None if lim is None else _urdf.declared_limit(lim.get(attribute), attribute)
-        if val is not None:
-            given[joint.get("name", "")] = val
-    ok = {c: abs(v) for c, v in given.items() if math.isfinite(v) and abs(v) < PINOCCHIO_NO_LIMIT}
-    return np.array([ok.get(c, np.inf) for c in names])
+        if val is not None and math.isfinite(val) and abs(val) < PINOCCHIO_NO_LIMIT:
+            usable[joint.get("name", "")] = abs(val)
+    return np.array([usable.get(c, np.inf) for c in names])
