@@ -502,11 +502,13 @@ def check_assumptions(
 
     unused = np.zeros(samples, dtype=int)
     results = [
-        _a1(robot, tol),
+        _structural("A1", robot, tol),
         _sampled("A2", robot, met.r2, met.k2, Q, L, tol),
         _sampled("A3", robot, met.r3, met.k3, Q, L, tol),
         _a4(robot, met, Q, ell, e0, tol),
-        _sampled("A6", robot, met.r6, s + met.i6, Q, L, tol) if s > 1 else _a6_structural(tol),
+        _sampled("A6", robot, met.r6, s + met.i6, Q, L, tol)
+        if s > 1
+        else _structural("A6", robot, tol),
         # V_a is sampled at (0, q_a)
         _sampled("A8", robot, met.r8, unused, np.where(np.arange(n) < s, 0.0, Q), L, tol),
         _a9(robot, met, Q, ell, e0),
@@ -561,19 +563,19 @@ def _result(
     )
 
 
-def _structural(name: str, tol: float, message: str) -> AssumptionResult:
+def _structural(name: str, robot: Robot, tol: float) -> AssumptionResult:
     """An assumption that holds by the robot's structure alone (residual 0)."""
+    message = _STRUCTURAL[name].format(n=robot.n, s=robot.s, m=robot.m)
     return _result(name, True, 0.0, tol, None, f"structural: {message}", structural=True)
 
 
-def _a1(robot: Robot, tol: float) -> AssumptionResult:
-    return _structural(
-        "A1",
-        tol,
-        f"all {robot.n} coordinates are one-DOF joint coordinates and each of the {robot.m} "
-        f"actuators acts on its own joint, so G = [0_{robot.s}x{robot.m}; I_{robot.m}] in "
-        "the order (q_u, q_a)",
-    )
+#: The messages of A1 and of A6 for s = 1, which hold by the robot's structure.
+_STRUCTURAL = {
+    "A1": "all {n} coordinates are one-DOF joint coordinates and each of the {m} actuators "
+    "acts on its own joint, so G = [0_{s}x{m}; I_{m}] in the order (q_u, q_a)",
+    "A6": "s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is 1 x 1, hence "
+    "symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
+}
 
 
 #: The messages of A2, A3, A6 and A8 when they hold and when they fail.
@@ -618,15 +620,6 @@ def _sampled(
     k = robot.coordinate_names[ki]
     msg = holds.format(r=r, N=len(Q)) if r <= tol else fails.format(r=r, k=k, unit=unit)
     return _result(name, r <= tol, r, tol, Q[b], msg)
-
-
-def _a6_structural(tol: float) -> AssumptionResult:
-    return _structural(
-        "A6",
-        tol,
-        "s = 1, the Jacobian of each row of m_aa^-1 m_au w.r.t. q_u is 1 x 1, hence "
-        "symmetric; V_N is the integral of m_aa^-1 m_au(q_u) dq_u",
-    )
 
 
 def _a4(
