@@ -533,7 +533,7 @@ def check_inertial(
     the body it is fixed to. A massless one (a sensor frame) is accepted whatever its tensor;
     a tensor that is not physical there (real descriptions carry such rounding on tiny
     links) is reported in ``notes`` instead of refused, and the merged bodies are checked
-    through M(q) (``Robot._check_mass_matrix``). On a link moved by its own joint a
+    through M(q) (``_loading.check_mass_matrix``). On a link moved by its own joint a
     violation (a negative moment, mass 0 with inertia, a tensor that is not positive
     semi-definite or breaks the triangle inequality) is what ``inertia_check`` says:
     ``"error"`` a :class:`URDFError` whose message names the option, ``"warn"`` an

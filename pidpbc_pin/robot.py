@@ -24,6 +24,10 @@ URDF cannot describe, are added through the ``springs`` argument.
 Pinocchio ignores URDF ``<dynamics damping friction>`` in ``aba``; so do the model's
 methods. The simulation engine applies the plant's damping explicitly
 (:attr:`Robot.damping_coefficients`).
+
+The constructors' work (reading and checking the URDF, the joint kinds, the actuation, the
+visual geometry, the load-time checks) is done by functions of :mod:`pidpbc_pin._loading`;
+this module holds the robot's quantities.
 """
 
 from __future__ import annotations
@@ -32,26 +36,19 @@ import functools
 import math
 import os
 import types
-import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any, TypeAlias, cast
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from . import _meshes, _urdf, validation
+from . import _loading, _meshes, _urdf, validation
 from ._lazy import lazy_type
+from ._loading import MASS_MATRIX_RTOL, PINOCCHIO_NO_LIMIT, joint_ids
 from ._urdf import INERTIA_RTOL
-from .errors import (
-    ActuationError,
-    ConfigurationError,
-    ControlUnavailable,
-    MeshNotFoundWarning,
-    URDFError,
-)
+from .errors import ActuationError, ConfigurationError, ControlUnavailable
 from .protocols import FloatArray, IntArray
 
 if TYPE_CHECKING:
@@ -85,14 +82,6 @@ DEFAULT_PRISMATIC_SPAN = 1.0
 #: (URDF exporters write 1e16, 3.4e38 or 1e30 for an unlimited joint).
 NO_LIMIT = 1e3
 
-#: Effort and velocity limits of the ``pinocchio.Model`` at or beyond this are Pinocchio's
-#: "no limit" (its default is the largest float64).
-PINOCCHIO_NO_LIMIT = 1e300
-
-#: Relative threshold on the smallest eigenvalue of M(q) (relative to its largest diagonal
-#: entry) under which the inertia matrix counts as singular when a robot is built.
-MASS_MATRIX_RTOL = 1e-10
-
 #: Absolute [rad or m] and relative tolerances of the quadrature of V_N
 #: (:meth:`Robot.coupling_potential`).
 COUPLING_EPSABS = 1e-13
@@ -122,11 +111,6 @@ def symmetrize_upper(upper: ArrayLike) -> FloatArray:
     """
     up = np.asarray(upper)
     return np.triu(up) + np.swapaxes(np.triu(up, 1), -1, -2)
-
-
-def joint_ids(model: pin.Model) -> dict[str, int]:
-    """Joint name -> Pinocchio joint id of a model's joints (the universe, id 0, left out)."""
-    return {model.names[j]: j for j in range(1, model.njoints)}
 
 
 @dataclass(frozen=True)
@@ -180,177 +164,18 @@ def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
 
 
-def _check_actuated_names(actuated: object) -> list[str]:
-    """``actuated`` as a list of joint names: one name or a sequence of names."""
-    if isinstance(actuated, str):
-        return [actuated]
-    if isinstance(actuated, (bytes, Mapping)) or not isinstance(actuated, Iterable):
-        raise ActuationError(
-            "actuated must be a joint name or a sequence of joint names, got "
-            f"{type(actuated).__name__}: {actuated!r:.80}"
-        )
-    names = list(actuated)
-    for i, j in enumerate(names):
-        if not isinstance(j, str):
-            raise ActuationError(
-                f"actuated[{i}] must be a joint name (str), got {type(j).__name__}: {j!r:.80}"
-            )
-    return names
-
-
-def _check_gravity(gravity: object) -> FloatArray:
-    try:
-        g = np.asarray(gravity, dtype=float).reshape(-1)
-    except (TypeError, ValueError, OverflowError):
-        g = None
-    if g is None or g.shape != (3,) or not np.all(np.isfinite(g)):
-        raise ConfigurationError(
-            f"gravity must be 3 finite numbers [m/s^2] (e.g. (0, 0, -9.81)), got {gravity!r:.80}"
-        )
-    return g
-
-
 def _check_spring(jname: str, spec: object) -> Spring:
     """A :class:`Spring` from k, (k,), (k, rest) or a Spring, each number real and finite."""
     if isinstance(spec, Spring):
         parts: tuple[object, ...] = (spec.stiffness, spec.rest)
-    elif isinstance(spec, (tuple, list, np.ndarray)):
-        parts = tuple(spec)
     else:
-        parts = (spec,)
-    numbers = [
-        x
-        for x in parts
-        if isinstance(x, (int, float, np.integer, np.floating)) and not isinstance(x, bool)
-    ]
-    ok = 1 <= len(parts) <= 2 and len(numbers) == len(parts)
-    if ok:
-        sp = Spring(*(float(x) for x in numbers))
-        ok = math.isfinite(sp.stiffness) and math.isfinite(sp.rest)
-    if not ok:
-        raise ConfigurationError(
-            f"springs[{jname!r}] must be a finite stiffness k [N/m or N m/rad] or a pair "
-            f"(k, rest), got {spec!r:.80}"
-        )
-    return sp
-
-
-#: Pinocchio joint types of the class, by kind: one-DOF revolute (bounded angle), continuous
-#: (unbounded angle, ``(cos, sin)`` in the configuration: nq = 2, nv = 1) and prismatic.
-_JOINT_KINDS: tuple[tuple[str, tuple[type, ...]], ...] = (
-    (
-        "revolute",
-        (pin.JointModelRX, pin.JointModelRY, pin.JointModelRZ, pin.JointModelRevoluteUnaligned),
-    ),
-    (
-        "continuous",
-        (
-            pin.JointModelRUBX,
-            pin.JointModelRUBY,
-            pin.JointModelRUBZ,
-            pin.JointModelRevoluteUnboundedUnaligned,
-        ),
-    ),
-    (
-        "prismatic",
-        (pin.JointModelPX, pin.JointModelPY, pin.JointModelPZ, pin.JointModelPrismaticUnaligned),
-    ),
-)
-
-
-def _joint_kind(jm: pin.JointModel) -> str | None:
-    """ "revolute", "continuous" or "prismatic" from the joint model's concrete type; None
-    for any other type (helical, spherical, planar, free-flyer, composite...)."""
-    concrete = jm.extract()
-    for kind, classes in _JOINT_KINDS:
-        if isinstance(concrete, classes):
-            return kind
-    return None
-
-
-def _movable_joints(model: pin.Model, source: str | None) -> tuple[list[str], list[str]]:
-    """Names and kinds of the model's joints, each checked to be one-DOF (A1).
-
-    The kind comes from Pinocchio's joint type (the concrete class of ``jm.extract()``:
-    nq = nv = 1 for revolute and prismatic joints, nq = 2, nv = 1 for continuous ones).
-    """
-    joint_names: list[str] = []
-    kinds: list[str] = []
-    for jid in range(1, model.njoints):
-        jm = model.joints[jid]
-        jname = model.names[jid]
-        short = jm.shortname()  # for the messages only
-        if isinstance(jm.extract(), pin.JointModelMimic):
-            raise URDFError(f"joint {jname!r} is a mimic joint: outside the class", source)
-        if jm.nv != 1:
-            free = isinstance(jm.extract(), pin.JointModelFreeFlyer)
-            why = "a free-flying base" if free else f"{jm.nv} DOF"
-            raise URDFError(
-                f"joint {jname!r} ({short}) has {why}: outside the class, which needs "
-                "one-DOF revolute or prismatic joints actuated on their coordinate (A1)",
-                source,
-                joint=jname,
-            )
-        kind = _joint_kind(jm)
-        if kind is None:
-            raise URDFError(
-                f"joint {jname!r} ({short}) is neither revolute nor prismatic: outside the class",
-                source,
-                joint=jname,
-            )
-        joint_names.append(jname)
-        kinds.append(kind)
-    if not joint_names:
-        raise URDFError("the robot has no movable joint", source)
-    return joint_names, kinds
-
-
-def _check_models(model: object, visual_model: object) -> None:
-    if not isinstance(model, pin.Model):
-        raise ConfigurationError(
-            f"model must be a pinocchio.Model, got {type(model).__name__}: {model!r:.60}"
-        )
-    if visual_model is not None and not isinstance(visual_model, pin.GeometryModel):
-        raise ConfigurationError(
-            "visual_model must be a pinocchio.GeometryModel or None, got "
-            f"{type(visual_model).__name__}"
-        )
-
-
-def _mesh_cap(value: object) -> int:
-    """``max_mesh_bytes``: a positive whole number of bytes, or ``None`` for the default."""
-    if value is None:
-        return _meshes.MAX_MESH_BYTES
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ConfigurationError(
-            f"max_mesh_bytes must be a positive whole number of bytes or None, got {value!r}"
-        )
-    return int(value)
-
-
-def _optional_text(name: str, value: object) -> str | None:
-    if value is None or isinstance(value, str):
-        return value
+        parts = tuple(spec) if isinstance(spec, (tuple, list, np.ndarray)) else (spec,)
+    if 1 <= len(parts) <= 2 and all(validation.finite_real(x) for x in parts):
+        return Spring(*(float(cast(float, x)) for x in parts))
     raise ConfigurationError(
-        f"{name} must be a str or None, got {type(value).__name__} {value!r:.60}"
+        f"springs[{jname!r}] must be a finite stiffness k [N/m or N m/rad] or a pair "
+        f"(k, rest), got {spec!r:.80}"
     )
-
-
-def _texts(name: str, value: object, paths: bool = False) -> tuple[str, ...]:
-    """A sequence of strings (or paths, with ``paths``) as a tuple of str."""
-    accepted = (str, os.PathLike) if paths else (str,)
-    what = "paths" if paths else "strings"
-    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
-        raise ConfigurationError(
-            f"{name} must be a sequence of {what}, got {type(value).__name__} {value!r:.60}"
-        )
-    items = tuple(value)
-    for i, x in enumerate(items):
-        if not isinstance(x, accepted):
-            raise ConfigurationError(
-                f"{name}[{i}] must be one of the {what}, got {type(x).__name__} {x!r:.60}"
-            )
-    return tuple(str(x) for x in items)
 
 
 class Robot:
@@ -377,9 +202,26 @@ class Robot:
         load_notes: what loading changed or reported (a default XML namespace removed, an
             undeclared ``world`` link added, Pinocchio's warnings...).
         gravity: gravity vector [m/s^2] in the world frame (read-only).
+        urdf_xml: the URDF text the robot was built from, as read (decoded, before the
+            changes listed in ``load_notes``); ``None`` for :meth:`from_model`.
+        package_dirs: directories that resolve ``package://`` mesh URIs (visuals only):
+            those given, then the URDF file's own directory.
+        max_mesh_bytes: largest mesh, material or texture file read for this robot
+            [bytes] (visuals and MuJoCo's geometry alike); checked with ``stat`` before a
+            file is opened.
         springs: joint springs, name -> frozen :class:`Spring`, a read-only mapping fixed at
             construction (``Robot.from_urdf(..., springs=...)`` builds one with others).
         name: robot name.
+        velocity_index: Pinocchio velocity index of each coordinate, (n,) read-only: entry
+            i of q in the paper's order is entry ``velocity_index[i]`` of Pinocchio's
+            tangent vector.
+        has_continuous_joints: True when some joint is continuous, so that Pinocchio's
+            configuration (nq) is not the coordinates (nv) and :meth:`configuration` calls
+            ``pin.integrate``.
+        has_springs: True when some joint spring has a nonzero stiffness.
+        spring_stiffness: stiffness k of each coordinate's spring, (n,) read-only [N/m] or
+            [N m/rad].
+        spring_rest: rest position of each coordinate's spring, (n,) read-only [m] or [rad].
     """
 
     def __init__(
@@ -397,43 +239,49 @@ class Robot:
         load_notes: Sequence[str] = (),
         max_mesh_bytes: int | None = None,
     ) -> None:
-        _check_models(model, visual_model)
+        _loading.check_models(model, visual_model)
         # the robot owns its copy: setting gravity never changes the caller's model
         model = pin.Model(model)
         self.model = model
-        self.name = _optional_text("name", name) or model.name
-        self.source = _optional_text("source", source)
-        self._urdf_xml = _optional_text("urdf_xml", urdf_xml)
-        self._package_dirs = _texts("package_dirs", package_dirs, paths=True)
+        self.name = _loading.optional_text("name", name) or model.name
+        self.source = _loading.optional_text("source", source)
+        self.urdf_xml = _loading.optional_text("urdf_xml", urdf_xml)
+        self.package_dirs = _loading.texts("package_dirs", package_dirs, paths=True)
         self._visual_model: pin.GeometryModel | None = visual_model
-        self._max_mesh_bytes = _mesh_cap(max_mesh_bytes)
+        self.max_mesh_bytes = _loading.mesh_cap(max_mesh_bytes)
         self._mesh_folder: _meshes.MeshFolder | None = None
         #: What loading changed or reported (namespace removed, world link added,
         #: Pinocchio's messages...), in order.
-        self.load_notes: tuple[str, ...] = _texts("load_notes", load_notes)
+        self.load_notes: tuple[str, ...] = _loading.texts("load_notes", load_notes)
 
-        joint_names, kinds = _movable_joints(model, self.source)
-        self.joint_names: tuple[str, ...] = tuple(joint_names)
-        self._set_actuation(_check_actuated_names(actuated))
+        kind_of = _loading.movable_joints(model, self.source)
+        self.joint_names: tuple[str, ...] = tuple(kind_of)
+        # q_u: the unactuated joints in tree order; q_a: the actuated ones in the order given
+        self.actuated_joints, self.unactuated_joints = _loading.actuation(
+            self.joint_names, actuated
+        )
+        self.coordinate_names = self.unactuated_joints + self.actuated_joints
+        self.n = len(self.coordinate_names)
+        self.m = len(self.actuated_joints)
+        self.s = self.n - self.m
 
         # idx[i] = Pinocchio velocity index of our coordinate i.
         self._joint_id = joint_ids(model)
-        kind_of = dict(zip(self.joint_names, kinds, strict=True))
         idx = [model.joints[self._joint_id[c]].idx_v for c in self.coordinate_names]
-        self._idx = _read_only(np.array(idx))
-        self._identity_order = bool(np.all(self._idx == np.arange(self.n)))
-        self._inv_idx = _read_only(np.argsort(self._idx))
+        self.velocity_index: IntArray = _read_only(np.array(idx))
+        self._identity_order = bool(np.all(self.velocity_index == np.arange(self.n)))
+        self._inv_idx = _read_only(np.argsort(self.velocity_index))
         # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
-        pa = self._idx[self.s :][:, None]
-        pu = self._idx[: self.s][None, :]
+        pa = self.velocity_index[self.s :][:, None]
+        pu = self.velocity_index[: self.s][None, :]
         self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
-        self._plain_config = model.nq == model.nv  # no continuous joint
+        self.has_continuous_joints = model.nq != model.nv
         self._neutral = pin.neutral(model)
         self._zero_force = _read_only(np.zeros(self.n))
 
         if gravity is not None:
-            model.gravity = pin.Motion(np.concatenate([_check_gravity(gravity), np.zeros(3)]))
+            model.gravity = pin.Motion(np.concatenate([_loading.gravity(gravity), np.zeros(3)]))
         self.gravity = _read_only(np.array(model.gravity.linear, dtype=float))
         self._set_springs(springs)
 
@@ -441,30 +289,9 @@ class Robot:
         self._model0 = pin.Model(model)
         self._model0.gravity = pin.Motion.Zero()
         self._data0 = self._model0.createData()
-        self._check_mass_matrix()
-
-    def _set_actuation(self, actuated: list[str]) -> None:
-        """q_u: the unactuated joints in tree order; q_a: the actuated ones in the order given."""
-        if not actuated:
-            raise ActuationError("the set of actuated joints is empty", self.joint_names)
-        seen = set()
-        for j in actuated:
-            if j not in self.joint_names:
-                raise ActuationError(f"unknown actuated joint {j!r}", self.joint_names)
-            if j in seen:
-                raise ActuationError(f"actuated joint {j!r} is listed twice", self.joint_names)
-            seen.add(j)
-        if len(seen) == len(self.joint_names):
-            raise ActuationError(
-                f"every joint is actuated ({len(seen)} of {len(seen)}): the robot is fully "
-                "actuated, not underactuated; leave at least one joint unactuated"
-            )
-        self.actuated_joints = tuple(actuated)
-        self.unactuated_joints = tuple(j for j in self.joint_names if j not in seen)
-        self.coordinate_names = self.unactuated_joints + self.actuated_joints
-        self.n = len(self.coordinate_names)
-        self.m = len(self.actuated_joints)
-        self.s = self.n - self.m
+        _loading.check_mass_matrix(
+            self.mass_matrix, self.default_domain(), self.coordinate_names, model, self.source
+        )
 
     def _set_springs(self, springs: Mapping[str, SpringSpec] | None) -> None:
         if springs is not None and not isinstance(springs, Mapping):
@@ -473,21 +300,19 @@ class Robot:
                 f"{type(springs).__name__}: {springs!r:.80}"
             )
         given: dict[str, Spring] = {}
-        k = np.zeros(self.n)
-        rest = np.zeros(self.n)
         for jname, spec in dict(springs or {}).items():
             if not isinstance(jname, str) or jname not in self.coordinate_names:
                 raise ActuationError(f"spring on unknown joint {jname!r}", self.joint_names)
-            sp = _check_spring(jname, spec)
-            given[jname] = sp
-            i = self.coordinate_names.index(jname)
-            k[i], rest[i] = sp.stiffness, sp.rest
+            given[jname] = _check_spring(jname, spec)
+        each = [given.get(c, Spring(0.0)) for c in self.coordinate_names]
+        k = np.array([sp.stiffness for sp in each])
+        rest = np.array([sp.rest for sp in each])
         #: Joint springs, joint name -> frozen :class:`Spring`: a read-only mapping fixed at
         #: construction (the dynamics use the stiffness and rest arrays built from it; build
         #: another robot for other springs).
         self.springs: Mapping[str, Spring] = types.MappingProxyType(given)
-        self._k, self._rest = _read_only(k), _read_only(rest)
-        self._has_springs = bool(np.any(k != 0.0))
+        self.spring_stiffness, self.spring_rest = _read_only(k), _read_only(rest)
+        self.has_springs = bool(np.any(k != 0.0))
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -556,45 +381,10 @@ class Robot:
             ActuationError: unknown, empty or complete actuated set, or not joint names.
             ConfigurationError: bad ``gravity``, ``springs`` or ``inertia_check``.
         """
-        inertia_check = _urdf.check_inertia_option(inertia_check)
-        xml, path = _urdf.read_urdf(urdf)
-        source = path or _urdf.short_source(xml)
-        info = _urdf.parse_urdf(xml, source, inertia_check)
-        movable = [j for j, t in info.joint_types.items() if t != "fixed"]
-        from_transmissions = actuated is None
-        if actuated is None:
-            if not info.transmission_joints:
-                raise ActuationError(
-                    "no actuated joints given and the URDF has no <transmission> elements; "
-                    "pass actuated=[...]",
-                    movable,
-                )
-            actuated = list(info.transmission_joints)
-        else:
-            actuated = _check_actuated_names(actuated)
-            for j in actuated:
-                if j in info.joint_types and info.joint_types[j] == "fixed":
-                    raise ActuationError(f"joint {j!r} is fixed and cannot be actuated", movable)
-        model, messages = _urdf.build_model(info.xml, source)
-        _urdf.check_model_inertias(model, info.inertials, messages, source)
-        _urdf.check_model_joints(model, info, messages, source)
-        if from_transmissions:
-            order = joint_ids(model)
-            actuated = sorted(actuated, key=lambda j: order.get(j, len(order)))
-        notes = list(info.notes) + [f"Pinocchio: {m}" for m in messages]
-        dirs = [str(p) for p in package_dirs]
-        if path is not None:
-            dirs.append(str(Path(path).resolve().parent))
         return cls(
-            model,
-            actuated,
+            **_loading.urdf_arguments(urdf, actuated, package_dirs, name, inertia_check),
             gravity=gravity,
             springs=springs,
-            urdf_xml=xml,
-            package_dirs=dirs,
-            name=name or info.robot_name,
-            source=source,
-            load_notes=notes,
             max_mesh_bytes=max_mesh_bytes,
         )
 
@@ -623,15 +413,14 @@ class Robot:
             ConfigurationError: ``model`` or ``visual_model`` of the wrong type.
             URDFError, ActuationError: as :meth:`from_urdf`.
         """
-        _check_models(model, visual_model)
-        source = f"pinocchio.Model {model.name!r}"
+        _loading.check_models(model, visual_model)
         return cls(
             model,
-            _check_actuated_names(actuated),
+            actuated,
             gravity=gravity,
             springs=springs,
-            name=name or model.name,
-            source=source,
+            name=name,
+            source=f"pinocchio.Model {model.name!r}",
             visual_model=visual_model,
         )
 
@@ -650,15 +439,7 @@ class Robot:
         Raises:
             ConfigurationError: ``wrapper`` has no ``model`` of type ``pinocchio.Model``.
         """
-        model = getattr(wrapper, "model", None)
-        if not isinstance(model, pin.Model):
-            raise ConfigurationError(
-                "wrapper must be a pinocchio.RobotWrapper (with a .model), got "
-                f"{type(wrapper).__name__}"
-            )
-        visual = getattr(wrapper, "visual_model", None)
-        if not isinstance(visual, pin.GeometryModel):
-            visual = None
+        model, visual = _loading.wrapper_models(wrapper)
         return cls.from_model(model, actuated, visual, gravity=gravity, springs=springs, name=name)
 
     @classmethod
@@ -681,42 +462,13 @@ class Robot:
             URDFError: unknown name, SDF-only model, floating base or other joints outside
                 the class.
         """
-        try:
-            from example_robot_data import robots_loader
-        except ImportError as exc:  # pragma: no cover - declared dependency
-            raise URDFError(
-                "example-robot-data is not installed: pip install example-robot-data-loaders"
-            ) from exc
-        loaders = robots_loader.ROBOTS
-        if name not in loaders:
-            raise URDFError(
-                f"unknown example-robot-data model {name!r}; available: "
-                + ", ".join(sorted(loaders))
-            )
-        loader = loaders[name]
-        if not loader.urdf_filename:
-            raise URDFError(
-                f"example-robot-data model {name!r} ships only as SDF "
-                f"({loader.sdf_filename}); pidpbc_pin loads URDF",
-                name,
-            )
-        rel = os.path.join(loader.path, loader.urdf_subpath, loader.urdf_filename)
-        model_path = loader.model_path or robots_loader.getModelPath(rel)
-        path = os.path.join(model_path, rel)
-        if loader.free_flyer:
-            raise URDFError(
-                f"example-robot-data model {name!r} has a floating base (its loader adds a "
-                "free-flyer root joint, 6 DOF, unactuated and not of the form A1-A4): outside "
-                "the class of Romero et al. 2018",
-                name,
-                joint="root_joint",
-            )
+        path, package_dir = _loading.example_robot_data(name)
         return cls.from_urdf(
             path,
             actuated,
             gravity=gravity,
             springs=springs,
-            package_dirs=[os.path.join(model_path, "..", "..")],
+            package_dirs=[package_dir],
             name=name,
             inertia_check=inertia_check,
         )
@@ -751,17 +503,12 @@ class Robot:
 
     def from_tangent(self, x: FloatArray) -> FloatArray:
         """A vector (n,) from Pinocchio's velocity order to the paper's order (no checks)."""
-        return x if self._identity_order else x[self._idx]
+        return x if self._identity_order else x[self.velocity_index]
 
     def permute_matrix(self, mat: FloatArray) -> FloatArray:
         """A matrix (n, n) from Pinocchio's velocity order to the paper's, rows and columns."""
-        return mat if self._identity_order else mat[np.ix_(self._idx, self._idx)]
-
-    @property
-    def velocity_index(self) -> IntArray:
-        """Pinocchio velocity index of each coordinate, (n,) read-only: entry i of q in the
-        paper's order is entry ``velocity_index[i]`` of Pinocchio's tangent vector."""
-        return self._idx
+        i = self.velocity_index
+        return mat if self._identity_order else mat[np.ix_(i, i)]
 
     @property
     def tangent_index(self) -> IntArray | None:
@@ -769,30 +516,9 @@ class Robot:
         Pinocchio's order), or ``None`` when both orders are the same."""
         return None if self._identity_order else self._inv_idx
 
-    @property
-    def has_continuous_joints(self) -> bool:
-        """True when some joint is continuous, so that Pinocchio's configuration (nq) is
-        not the coordinates (nv) and :meth:`configuration` calls ``pin.integrate``."""
-        return not self._plain_config
-
-    @property
-    def has_springs(self) -> bool:
-        """True when some joint spring has a nonzero stiffness."""
-        return self._has_springs
-
-    @property
-    def spring_stiffness(self) -> FloatArray:
-        """Stiffness k of each coordinate's spring, (n,) read-only [N/m] or [N m/rad]."""
-        return self._k
-
-    @property
-    def spring_rest(self) -> FloatArray:
-        """Rest position of each coordinate's spring, (n,) read-only [m] or [rad]."""
-        return self._rest
-
     def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
-        return self._k * (q - self._rest)
+        return self.spring_stiffness * (q - self.spring_rest)
 
     def configuration(self, q: ArrayLike) -> FloatArray:
         """Pinocchio configuration vector (size ``model.nq``) of minimal coordinates q.
@@ -807,18 +533,14 @@ class Robot:
         """:meth:`configuration` of a finite float64 vector (n,) (not checked: the hot path
         of the controller and the engine, after :meth:`check_vector`)."""
         dq = self.to_tangent(q)
-        if self._plain_config:
+        if not self.has_continuous_joints:
             # the gather of a permuted order is already a fresh array
             return dq if dq is not q else np.array(dq, dtype=float)
         return pin.integrate(self.model, self._neutral, dq)
 
     def minimal_coordinates(self, q_pin: ArrayLike) -> FloatArray:
         """Inverse of :meth:`configuration`: angles in (-pi, pi] for continuous joints."""
-        q_pin = np.asarray(q_pin, dtype=float)
-        if q_pin.shape != (self.model.nq,):
-            raise ConfigurationError(
-                f"Pinocchio configuration has shape {q_pin.shape}; expected ({self.model.nq},)"
-            )
+        q_pin = validation.vector("Pinocchio configuration", q_pin, self.model.nq)
         return self.from_tangent(pin.difference(self.model, self._neutral, q_pin))
 
     def split(self, x: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -840,12 +562,9 @@ class Robot:
         +-:data:`DEFAULT_PRISMATIC_SPAN` [m].
         """
         lo, hi = self.position_limits()
-        limited = np.isfinite(lo)
-        for i, kind in enumerate(self.joint_kinds):
-            if limited[i]:
-                continue
-            span = DEFAULT_PRISMATIC_SPAN if kind == "prismatic" else np.pi
-            lo[i], hi[i] = -span, span
+        free = ~np.isfinite(lo)
+        span = np.where(np.array(self.joint_kinds) == "prismatic", DEFAULT_PRISMATIC_SPAN, np.pi)
+        lo[free], hi[free] = -span[free], span[free]
         return lo, hi
 
     def position_limits(self) -> tuple[FloatArray, FloatArray]:
@@ -854,34 +573,26 @@ class Robot:
         ``(-inf, inf)`` for a continuous joint and for a joint whose limits are not usable:
         non-finite, larger than :data:`NO_LIMIT` in absolute value, or lower >= upper.
         """
-        lo = np.full(self.n, -np.inf)
-        hi = np.full(self.n, np.inf)
         model = self.model
-        for i, (c, kind) in enumerate(zip(self.coordinate_names, self.joint_kinds, strict=True)):
-            if kind == "continuous":
-                continue
-            iq = model.joints[self._joint_id[c]].idx_q
-            low = float(model.lowerPositionLimit[iq])
-            up = float(model.upperPositionLimit[iq])
-            if abs(low) < NO_LIMIT and abs(up) < NO_LIMIT and up > low:  # False for NaN
-                lo[i], hi[i] = low, up
-        return lo, hi
+        iq = [model.joints[self._joint_id[c]].idx_q for c in self.coordinate_names]
+        low, up = model.lowerPositionLimit[iq], model.upperPositionLimit[iq]
+        # the comparisons are False for NaN
+        usable = (np.abs(low) < NO_LIMIT) & (np.abs(up) < NO_LIMIT) & (up > low)
+        usable &= np.array(self.joint_kinds) != "continuous"
+        return np.where(usable, low, -np.inf), np.where(usable, up, np.inf)
 
     def gradient_scale(self) -> float:
         """Largest |grad V(q)| over :data:`GRADIENT_SCALE_SAMPLES` seeded samples of the
         default domain [N m or N] (at least :data:`SCALE_FLOOR`): the scale of the relative
         equilibrium tolerance (eq. (25) [nabvu1]). Computed once (gravity and springs are fixed).
         """
-        scale = self.__dict__.get("_gradient_scale")
-        if scale is None:
+        if "_gradient_scale" not in self.__dict__:
             lo, hi = self.default_domain()
             rng = np.random.default_rng(0)
-            vals = [
-                float(np.linalg.norm(self.potential_gradient(rng.uniform(lo, hi))))
-                for _ in range(GRADIENT_SCALE_SAMPLES)
-            ]
-            scale = self.__dict__["_gradient_scale"] = max(max(vals), GRADIENT_SCALE_FLOOR)
-        return float(scale)
+            Q = rng.uniform(lo, hi, size=(GRADIENT_SCALE_SAMPLES, self.n))
+            largest = max(float(np.linalg.norm(self.potential_gradient(q))) for q in Q)
+            self.__dict__["_gradient_scale"] = max(largest, GRADIENT_SCALE_FLOOR)
+        return float(self.__dict__["_gradient_scale"])
 
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
@@ -899,7 +610,8 @@ class Robot:
         for k, q in enumerate(qs):
             U[k] = pin.crba(model, data, self.configuration_unchecked(q))
         M = symmetrize_upper(U)
-        return M if self._identity_order else M[:, self._idx][:, :, self._idx]
+        i = self.velocity_index
+        return M if self._identity_order else M[:, i][:, :, i]
 
     def _mass_matrix(self, qp: FloatArray) -> FloatArray:
         return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
@@ -913,10 +625,10 @@ class Robot:
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """Coriolis matrix C(q, v) from Christoffel symbols (``pin.computeCoriolisMatrix``)."""
         q = self.check_vector(q)
-        v = self.check_vector(v, "v")
-        C = pin.computeCoriolisMatrix(
-            self.model, self.data, self.configuration_unchecked(q), self.to_tangent(v)
-        )
+        return self._coriolis(self.configuration_unchecked(q), self.check_vector(v, "v"))
+
+    def _coriolis(self, qp: FloatArray, v: FloatArray) -> FloatArray:
+        C = pin.computeCoriolisMatrix(self.model, self.data, qp, self.to_tangent(v))
         return self.permute_matrix(np.array(C))
 
     def potential_energy(self, q: ArrayLike) -> float:
@@ -924,9 +636,8 @@ class Robot:
         q = self.check_vector(q)
         qp = self.configuration_unchecked(q)
         V = float(pin.computePotentialEnergy(self.model, self.data, qp))
-        if self._has_springs:
-            d = q - self._rest
-            V += 0.5 * float(np.dot(self._k * d, d))
+        if self.has_springs:
+            V += 0.5 * float(self.spring_force(q) @ (q - self.spring_rest))
         return V
 
     def potential_gradient(self, q: ArrayLike) -> FloatArray:
@@ -935,10 +646,9 @@ class Robot:
         return self._potential_gradient(q, self.configuration_unchecked(q))
 
     def _potential_gradient(self, q: FloatArray, qp: FloatArray) -> FloatArray:
-        g = self.from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp))
-        g = np.array(g, dtype=float)
-        if self._has_springs:
-            g += self._k * (q - self._rest)
+        g = np.array(self.from_tangent(pin.computeGeneralizedGravity(self.model, self.data, qp)))
+        if self.has_springs:
+            g += self.spring_force(q)
         return g
 
     def terms(self, q: ArrayLike, v: ArrayLike) -> DynamicTerms:
@@ -951,12 +661,9 @@ class Robot:
         """
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
-        model, data = self.model, self.data
         qp = self.configuration_unchecked(q)
-        M = symmetrize_upper(pin.crba(model, data, qp))
-        C = np.array(pin.computeCoriolisMatrix(model, data, qp, self.to_tangent(v)))
-        grad_V = self._potential_gradient(q, qp)
-        return DynamicTerms(self.permute_matrix(M), self.permute_matrix(C), grad_V, self.s)
+        M = self._mass_matrix(qp)
+        return DynamicTerms(M, self._coriolis(qp, v), self._potential_gradient(q, qp), self.s)
 
     def pinocchio_terms(
         self, q: FloatArray, v: FloatArray
@@ -977,14 +684,14 @@ class Robot:
         else:
             inv = self._inv_idx
             dq, vt = q[inv], v[inv]
-        if self._plain_config:
+        if not self.has_continuous_joints:
             qp = np.array(dq, dtype=float) if dq is q else dq
         else:
             qp = pin.integrate(model, self._neutral, dq)
         Mu = pin.crba(model, data, qp)
         C = pin.computeCoriolisMatrix(model, data, qp, vt)
         gp = pin.computeGeneralizedGravity(model, data, qp)
-        spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
+        spring = self.spring_force(q) if self.has_springs else self._zero_force
         return Mu, C, gp, spring
 
     def potential_hessian(self, q: ArrayLike) -> FloatArray:
@@ -992,10 +699,8 @@ class Robot:
         q = self.check_vector(q)
         qp = self.configuration_unchecked(q)
         H = pin.computeGeneralizedGravityDerivatives(self.model, self.data, qp)
-        H = self.permute_matrix(np.array(H))
-        if self._has_springs:
-            H = H + np.diag(self._k)
-        return H
+        # np.diag(k) is all zeros without springs
+        return self.permute_matrix(np.array(H)) + np.diag(self.spring_stiffness)
 
     def mass_matrix_derivatives(self, q: ArrayLike) -> FloatArray:
         """dM/dq as an array ``D`` of shape (n, n, n) with ``D[:, :, k] = dM/dq_k``.
@@ -1008,16 +713,10 @@ class Robot:
         n = self.n
         D = np.empty((n, n, n))  # Pinocchio's order first, reordered once at the end
         zero = np.zeros(n)
-        a = np.zeros(n)
-        for j in range(n):
-            a[:] = 0.0
-            a[j] = 1.0
-            dtau_dq, _, _ = pin.computeRNEADerivatives(self._model0, self._data0, qp, zero, a)
-            D[:, j, :] = dtau_dq
-        if not self._identity_order:
-            idx = self._idx
-            D = D[np.ix_(idx, idx, idx)]
-        return D
+        for j, a in enumerate(np.eye(n)):
+            D[:, j, :] = pin.computeRNEADerivatives(self._model0, self._data0, qp, zero, a)[0]
+        i = self.velocity_index
+        return D if self._identity_order else D[np.ix_(i, i, i)]
 
     def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """Accelerations qdd (n,) for actuated forces tau (m,), by ``pin.aba`` (eq. (1) [lagr])."""
@@ -1034,8 +733,8 @@ class Robot:
         """qdd (n,) under a generalised force (n,) on every coordinate, paper order, by
         ``pin.aba`` (the springs' force is subtracted here). No checks: the plant's hot
         path; q, v, gen_force are finite float64 vectors (n,) (see :meth:`check_vector`)."""
-        if self._has_springs:
-            gen_force = gen_force - self._k * (q - self._rest)
+        if self.has_springs:
+            gen_force = gen_force - self.spring_force(q)
         qdd = pin.aba(
             self.model,
             self.data,
@@ -1070,17 +769,13 @@ class Robot:
         Under A4, :math:`V(q) = V(0, 0) + V_a(q_a) + V_u(q_u)`; the constant V(0, 0) (where
         the URDF's origins put the bodies) plays no role in the dynamics or the controller.
         """
-        q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
-        return self._potential_from_origin(np.concatenate([q_u, np.zeros(self.m)]))
+        q = self.join(q_u, np.zeros(self.m))
+        return self.potential_energy(q) - self.potential_energy(np.zeros(self.n))
 
     def actuated_potential(self, q_a: ArrayLike) -> float:
         """:math:`V_a(q_a) := V(0, q_a) - V(0, 0)` [J], so that V_a(0) = 0 (see
         :meth:`unactuated_potential`)."""
-        q_a = self.check_vector(np.atleast_1d(q_a), "q_a", self.m)
-        return self._potential_from_origin(np.concatenate([np.zeros(self.s), q_a]))
-
-    def _potential_from_origin(self, q: FloatArray) -> float:
-        """V(q) - V(0) [J]."""
+        q = self.join(np.zeros(self.s), q_a)
         return self.potential_energy(q) - self.potential_energy(np.zeros(self.n))
 
     def storage_functions(self, q: ArrayLike, v: ArrayLike) -> tuple[float, float]:
@@ -1141,9 +836,10 @@ class Robot:
             return Mu[rows, cols] @ q_u
 
         m_aa = self._mass_matrix(self.configuration_unchecked(q))[s:, s:]
-        k1, k2 = COUPLING_NODES
-        coarse = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k1)))
-        fine = np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k2)))
+        coarse, fine = (
+            np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k)))
+            for k in COUPLING_NODES
+        )
         if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
             return np.asarray(fine, dtype=float)
 
@@ -1175,69 +871,18 @@ class Robot:
         the visuals even so (an unreadable mesh), every mesh is replaced; a robot not built
         from a URDF (:meth:`from_model` without visuals) gets one primitive per body.
         """
-        if self._visual_model is None:
-            if self._urdf_xml is None:
-                self._visual_model = _urdf.primitive_geometry(self.model)
-            else:
-                self._visual_model = self._load_visuals()
-        elif self._mesh_folder is None:  # given by the caller: the files it names are checked
-            self._mesh_folder = _meshes.MeshFolder()
-            self._visual_model = _meshes.sandbox_geometry(
+        if self._visual_model is None or self._mesh_folder is None:
+            self._visual_model, self._mesh_folder = _loading.visual_geometry(
+                self.model,
                 self._visual_model,
-                self._package_dirs,
-                self._mesh_folder.name,
-                self._max_mesh_bytes,
+                self.model_xml,
+                self.package_dirs,
+                self.max_mesh_bytes,
                 self.source or self.name,
             )
         return self._visual_model
 
-    def _load_visuals(self) -> pin.GeometryModel:
-        dirs = list(self._package_dirs)
-        source = self.source or self.name
-        reason = ""
-        try:
-            text = self.model_xml or ""  # the document the model was built from
-        except URDFError as exc:  # pragma: no cover - the text loaded once already
-            reason, text = str(exc), ""
-        folder = self._mesh_folder = _meshes.MeshFolder()
-        if text:
-            text = _meshes.sandbox_visuals(text, dirs, folder.name, self._max_mesh_bytes, source)
-        for replace_all in (False, True) if text else ():
-            xml = _meshes.confine(text, folder.name, source, dirs, replace_all)
-            try:
-                with _urdf.captured_stderr():
-                    return pin.buildGeomFromUrdfString(
-                        self.model, xml, pin.GeometryType.VISUAL, package_dirs=dirs
-                    )
-            except Exception as exc:  # Pinocchio/assimp: unreadable mesh, bad geometry
-                reason = str(exc)
-        warnings.warn(
-            f"could not load the visual geometry ({reason}); drawn as one primitive per body "
-            f"({source})",
-            MeshNotFoundWarning,
-            stacklevel=3,
-        )
-        return _urdf.primitive_geometry(self.model)
-
-    @property
-    def package_dirs(self) -> tuple[str, ...]:
-        """Directories that resolve ``package://`` mesh URIs (visuals only): those given,
-        then the URDF file's own directory."""
-        return self._package_dirs
-
-    @property
-    def max_mesh_bytes(self) -> int:
-        """Largest mesh, material or texture file read for this robot [bytes] (visuals and
-        MuJoCo's geometry alike); checked with ``stat`` before a file is opened."""
-        return int(self._max_mesh_bytes)
-
-    @property
-    def urdf_xml(self) -> str | None:
-        """The URDF text the robot was built from, as read (decoded, before the changes
-        listed in :attr:`load_notes`); ``None`` for :meth:`from_model`."""
-        return self._urdf_xml
-
-    @property
+    @functools.cached_property
     def model_xml(self) -> str | None:
         """The URDF document Pinocchio was given, the one the checks read: :attr:`urdf_xml`
         with the changes listed in :attr:`load_notes` (XML entities expanded, a default
@@ -1245,75 +890,28 @@ class Robot:
         missing or placeholder limits opened). The model, the visuals and the joint limits
         are all read from it; another consumer of the URDF (e.g. another simulator) should
         read it too. ``None`` for :meth:`from_model`."""
-        if self._urdf_xml is None:
+        if self.urdf_xml is None:
             return None
-        text = self.__dict__.get("_model_xml")
-        if text is None:
-            text = _urdf.normalise(self._urdf_xml, self.source or self.name)[1]
-            self.__dict__["_model_xml"] = text
-        return cast(str, text)
-
-    # ------------------------------------------------------------------ checks
-    def _check_mass_matrix(self) -> None:
-        """Raise URDFError naming the joint/link whose inertia makes M singular."""
-        rng = np.random.default_rng(12345)
-        lo, hi = self.default_domain()
-        qs = [np.zeros(self.n)] + [rng.uniform(lo, hi) for _ in range(4)]
-        for q in qs:
-            M = self._mass_matrix(self.configuration_unchecked(q))
-            scale = max(float(np.max(np.abs(np.diag(M)))), SCALE_FLOOR)
-            w, V = np.linalg.eigh(M)
-            if w[0] > MASS_MATRIX_RTOL * scale:
-                continue
-            i = int(np.argmax(np.abs(V[:, 0])))
-            jname = self.coordinate_names[i]
-            jid = self._joint_id[jname]
-            child_frames = [
-                f.name
-                for f in self.model.frames
-                if f.parentJoint == jid and f.type == pin.FrameType.BODY
-            ]
-            link = child_frames[0] if child_frames else "?"
-            raise URDFError(
-                f"the inertia matrix is singular (smallest eigenvalue {w[0]:.3g}, largest "
-                f"diagonal {scale:.3g}) at q = {np.array2string(q, precision=3)}: the bodies "
-                f"moved by joint {jname!r} (child link {link!r}) carry no mass or inertia "
-                "along its axis",
-                self.source,
-                joint=jname,
-                link=link,
-            )
+        return _urdf.normalise(self.urdf_xml, self.source or self.name)[1]
 
     # ------------------------------------------------------------------ limits and friction
     def _urdf_limit(self, attribute: str, from_model: FloatArray) -> FloatArray:
         """Per coordinate, ``<limit attribute=...>`` of the URDF; inf where it gives none
         (the URDF read once per attribute, a copy of the values returned)."""
-        if self._urdf_xml is not None:
-            cache = self.__dict__.setdefault("_urdf_limits", {})
-            if attribute not in cache:
-                cache[attribute] = self._read_urdf_limit(attribute)
-            return cast("FloatArray", cache[attribute].copy())
-        vals = self.from_tangent(np.asarray(from_model, dtype=float))
-        usable = np.isfinite(vals) & (vals > 0.0) & (vals < PINOCCHIO_NO_LIMIT)
-        return np.where(usable, vals, np.inf)
-
-    def _read_urdf_limit(self, attribute: str) -> FloatArray:
-        """``<limit attribute=...>`` of the URDF per coordinate (inf where none)."""
-        out = np.full(self.n, np.inf)
-        # the document Pinocchio was given (namespace removed, placeholders undeclared)
-        root = _urdf.parse_xml(cast(str, self.model_xml), self.source or self.name)
-        given: dict[str, float] = {}
-        for joint in root.findall("joint"):
-            lim = joint.find("limit")
-            if lim is None:
-                continue
-            val = _urdf.declared_limit(lim.get(attribute), attribute)
-            if val is not None:
-                given[joint.get("name", "")] = val
-        for i, c in enumerate(self.coordinate_names):
-            if c in given and math.isfinite(given[c]) and abs(given[c]) < PINOCCHIO_NO_LIMIT:
-                out[i] = abs(given[c])
-        return out
+        if self.urdf_xml is None:
+            vals = self.from_tangent(np.asarray(from_model, dtype=float))
+            usable = np.isfinite(vals) & (vals > 0.0) & (vals < PINOCCHIO_NO_LIMIT)
+            return np.where(usable, vals, np.inf)
+        cache = self.__dict__.setdefault("_urdf_limits", {})
+        if attribute not in cache:
+            # the document Pinocchio was given (namespace removed, placeholders undeclared)
+            cache[attribute] = _loading.declared_limits(
+                cast(str, self.model_xml),
+                self.coordinate_names,
+                attribute,
+                self.source or self.name,
+            )
+        return cast("FloatArray", cache[attribute].copy())
 
     @property
     def effort_limits(self) -> FloatArray:
@@ -1351,17 +949,19 @@ class Robot:
         ``pin.Model`` pickles itself exactly (Pinocchio's serialization), so a robot whose
         model was edited after loading arrives as it is, not as its URDF says."""
         state = self.__dict__.copy()
-        for key in ("data", "_data0", "_urdf_limits", "_model_xml"):
+        for key in ("data", "_data0", "_urdf_limits", "model_xml"):
             state.pop(key, None)
-        state["_visual_model"] = None
-        state["_mesh_folder"] = None
-        state["springs"] = dict(self.springs)  # a mappingproxy does not pickle
-        state["_read_only"] = _read_only_arrays(state)
+        # a mappingproxy does not pickle; pickling drops the read-only flag of the arrays
+        state.update(_visual_model=None, _mesh_folder=None, springs=dict(self.springs))
+        state["_read_only"] = tuple(
+            k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable
+        )
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         state = dict(state)
-        _freeze(state, state.pop("_read_only", ()))
+        for k in state.pop("_read_only", ()):
+            _read_only(state[k])
         state["springs"] = types.MappingProxyType(dict(state.get("springs", {})))
         self.__dict__.update(state)
         self.data = self.model.createData()
@@ -1383,7 +983,7 @@ class Robot:
         the cost of the three calls (reading ``data.M``, ``data.C``, ``data.g``). No checks.
         """
         data = self.data
-        spring = self._k * (q - self._rest) if self._has_springs else self._zero_force
+        spring = self.spring_force(q) if self.has_springs else self._zero_force
         return data.M, data.C, data.g, spring
 
     def to_iosystem(self, *, damping: bool = True, name: str | None = None) -> NonlinearIOSystem:
@@ -1391,17 +991,6 @@ class Robot:
         (:func:`pidpbc_pin.iosys.robot_iosystem`): inputs ``tau_<joint>`` (actuated joints),
         states and outputs ``q_<joint>`` then ``v_<joint>``."""
         return robot_iosystem(self, damping=damping, name=name)
-
-
-def _read_only_arrays(state: Mapping[str, object]) -> tuple[str, ...]:
-    """Names of the read-only NumPy arrays in an object's ``__dict__`` (pickling drops the
-    flag: :func:`_freeze` sets it again after unpickling)."""
-    return tuple(k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable)
-
-
-def _freeze(state: Mapping[str, Any], names: Iterable[str]) -> None:
-    for k in names:
-        _read_only(state[k])
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -1446,8 +1035,7 @@ def robot_iosystem(
         ConfigurationError: ``damping`` is not a bool.
     """
     ct = python_control("Robot.to_iosystem()")
-    if not isinstance(damping, (bool, np.bool_)):
-        raise ConfigurationError(f"damping must be True or False, got {damping!r}")
+    validation.flag("damping", damping)
     n, s = robot.n, robot.s
     D = np.asarray(robot.damping_coefficients, dtype=float) if damping else np.zeros(n)
     q_names, v_names, tau_names = signal_names(robot)
