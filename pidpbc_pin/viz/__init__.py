@@ -32,11 +32,25 @@ _LAZY = {
     "static_html": "meshcat",
 }
 
-# The lazy names as type checkers see them (run time: ``__getattr__`` below): each
-# module's ``__all__``.
+# The lazy names as type checkers see them (run time: ``__getattr__`` below).
 if TYPE_CHECKING:
-    from .meshcat import *  # noqa: F403
-    from .plots import *  # noqa: F403
+    from .meshcat import CameraView as CameraView
+    from .meshcat import MeshcatUnavailable as MeshcatUnavailable
+    from .meshcat import NotSelfContained as NotSelfContained
+    from .meshcat import embed as embed
+    from .meshcat import external_urls as external_urls
+    from .meshcat import fit_camera as fit_camera
+    from .meshcat import play as play
+    from .meshcat import save_html as save_html
+    from .meshcat import static_html as static_html
+    from .plots import plot_basin as plot_basin
+    from .plots import plot_input as plot_input
+    from .plots import plot_lyapunov as plot_lyapunov
+    from .plots import plot_positions as plot_positions
+    from .plots import plot_sweep as plot_sweep
+    from .plots import plot_trajectory as plot_trajectory
+    from .plots import plot_velocities as plot_velocities
+    from .plots import save_figure as save_figure
 
 
 __all__ = sorted(_LAZY)
