@@ -819,7 +819,8 @@ class Robot:
         ``epsabs + epsrel |V_N|``, by adaptive Gauss-Kronrod quadrature
         (``scipy.integrate.quad_vec``) to the same tolerance. It is a potential (path
         independent) only when A6 holds; the actuated coordinates are set to 0 (A2 makes M
-        independent of them).
+        independent of them), and m_aa, constant under A3, is taken at q_u = 0 on both
+        paths (for a robot that fails A3 this is the potential of m_aa(0)^-1 m_au).
         """
         q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
         if not np.any(q_u):
@@ -844,9 +845,7 @@ class Robot:
             return np.asarray(fine, dtype=float)
 
         def integrand(t: float) -> FloatArray:
-            q[:s] = t * q_u
-            M = self._mass_matrix(self.configuration_unchecked(q))
-            return cast("FloatArray", np.linalg.solve(M[s:, s:], M[s:, :s] @ q_u))
+            return cast("FloatArray", np.linalg.solve(m_aa, m_au_qu(t)))
 
         from scipy.integrate import quad_vec
 
