@@ -97,6 +97,12 @@ class Linearization:
                 ) from exc
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+        for name in ("state_names", "input_names"):
+            val = getattr(self, name)
+            if not isinstance(val, (tuple, list)) or not all(isinstance(x, str) for x in val):
+                raise ConfigurationError(
+                    f"Linearization.{name} must be a tuple of str, got {val!r:.60}"
+                )
         N, m, idx = len(self.state_names), len(self.input_names), self.invariant_states
         if (self.invariant is None and idx) or not all(0 <= int(i) < N for i in idx):
             raise ConfigurationError(
@@ -115,6 +121,10 @@ class Linearization:
             )
         if not (np.all(np.isfinite(self.A)) and np.all(np.isfinite(self.B))):
             raise ConfigurationError("Linearization.A and B must be finite")
+        if not isinstance(self.description, str):
+            raise ConfigurationError(
+                f"Linearization.description must be a str, got {self.description!r:.60}"
+            )
 
     @property
     def n_states(self) -> int:
