@@ -19,7 +19,7 @@ demo: $(STAMP)
 	$(BIN)/pidpbc demo --out out/
 
 test: $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest --durations=15
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test,fast,bench]"

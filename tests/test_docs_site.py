@@ -124,8 +124,14 @@ def test_source_pages_changelog_and_benchmarks_are_in_the_site(site):
     assert "one torque evaluation" in bench and "<table" in bench
 
 
+def _conf() -> dict:
+    """docs/conf.py, run (it imports Sphinx: the docs extra)."""
+    pytest.importorskip("sphinx", reason="the docs extra (pip install '.[docs]')")
+    return runpy.run_path(str(DOCS / "conf.py"))
+
+
 def test_conf_reads_local_inventories_only_and_finds_mathjax():
-    conf = runpy.run_path(str(DOCS / "conf.py"))
+    conf = _conf()
     for name, (url, inventory) in conf["intersphinx_mapping"].items():
         assert url.startswith("https://"), name
         assert inventory is not None and Path(inventory).is_file(), (
@@ -137,7 +143,7 @@ def test_conf_reads_local_inventories_only_and_finds_mathjax():
 
 
 def test_napoleon_type_is_folded_back_into_the_sentence():
-    conf = runpy.run_path(str(DOCS / "conf.py"))
+    conf = _conf()
     lines = ["min det K over the samples.", "", ":type: A5 in PIDPBC.check_gains()"]
     conf["_no_inline_type"](None, "data", "x", None, {}, lines)
     assert lines == ["A5 in PIDPBC.check_gains(): min det K over the samples."]
@@ -204,6 +210,7 @@ def test_maths_render_offline_in_a_browser(site, tmp_path):
 
 def test_fetch_inventories_writes_checked_files(tmp_path, monkeypatch):
     """scripts/fetch_inventories.py, with the network replaced by two canned answers."""
+    pytest.importorskip("sphinx", reason="the docs extra (pip install '.[docs]')")
     import io
     import urllib.request
 
@@ -222,8 +229,7 @@ def test_fetch_inventories_writes_checked_files(tmp_path, monkeypatch):
 
 
 def test_conf_uses_an_executed_notebook_only_when_its_code_is_the_stored_code(tmp_path):
-    conf = runpy.run_path(str(DOCS / "conf.py"))
-    copy = conf["_copy_notebook"]
+    copy = _conf()["_copy_notebook"]
     stored, executed, dst = tmp_path / "nb.ipynb", tmp_path / "ran", tmp_path / "out.ipynb"
     executed.mkdir()
     cell = {"cell_type": "code", "source": ["x = 1\n", "x"], "metadata": {}, "outputs": []}
