@@ -160,6 +160,8 @@ def test_notebook_executes_without_errors_or_warnings(executed, name):
     assert "Warning" not in stderr and "Traceback" not in stderr, f"{name}: {stderr}"
     assert _mime_count(nb, "image/png") >= 1, f"{name}: no figure was shown"
     assert out.is_dir() and any(out.glob("*.png")), f"{name}: wrote no figure to {out}"
+    # the site shows these outputs (CI): no path of the machine that ran them
+    assert str(out.parent) not in _streams(nb, "stdout"), f"{name} prints its output folder"
 
 
 @pytest.mark.notebook
