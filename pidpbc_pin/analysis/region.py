@@ -593,33 +593,13 @@ def _pidpbc_region(
     qb, faces = face_samples(rng, box[0], box[1], nb)
     lev = _PidpbcLevel(ctrl, box, det_margin)
     Vd_star = V(ctrl.q_star)
-    # the levels that bound the region: (V_d, binding, q, detail) for A7 at q*, the lowest
-    # sample where A5 or A7 fails and the lowest samples of the boundary, each refined
     bank, outer = _Bank(robot, qs, ctrl.q_star), _Bank(robot, qb, ctrl.q_star)
     det_r = bank.gain(g, KD)[1] / lev.det_star
     md_r = bank.inertia_ratio(g, KD)
-    Vd, Vb = bank.potential(g, KI), outer.potential(g, KI)
-    candidates: list[tuple[float, str, np.ndarray, str]] = []
-    for name, bad, what in (
-        ("A5", det_r <= det_margin, f"det K(q_u)/det K(q_u*) falls to {det_margin:g}"),
-        ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
-    ):
-        if np.any(bad):
-            k = int(np.flatnonzero(bad)[np.argmin(Vd[bad])])
-            q = _refine_bad(lev, box, qs[k], name) if refine else qs[k]
-            q = q if V(q) < Vd[k] else qs[k]
-            candidates.append((V(q), name, q, what))
-    for k in np.argsort(Vb)[: 2 if refine else 1]:
-        q = refine_face(V, box, qb[k], int(faces[k])) if refine else qb[k]
-        detail = face_detail(robot.coordinate_names, q, int(faces[k]))
-        candidates.append((V(q), "domain", q, detail))
-    level, binding, where, what = min(candidates, key=lambda c: c[0])
-    hessian_ratio = gain_checks.spectrum(gain_checks.vd_hessian_of(ctrl))[1]
-    if not (lev.good(ctrl.q_star[None])[0] and hessian_ratio > gain_checks.HESSIAN_RTOL):
-        level, binding, where = Vd_star, "equilibrium", ctrl.q_star.copy()
-        what = (
-            "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not positive definite)"
-        )
+    Vd = bank.potential(g, KI)
+    level, binding, where, what = _pidpbc_bound(
+        ctrl, lev, box, refine, qs, Vd, det_r, md_r, qb, faces, outer.potential(g, KI)
+    )
     good = (det_r > det_margin) & (md_r > MD_TOLERANCE)
     state: np.ndarray | None = None
     # the torque on one seeded velocity ray per interior sample (_TorqueBank)
@@ -665,6 +645,49 @@ def _pidpbc_region(
         _member=lev.member,
         _draw=lev.draw,
     )
+
+
+def _pidpbc_bound(
+    ctrl: PIDPBC,
+    lev: _PidpbcLevel,
+    box: Box,
+    refine: bool,
+    qs: np.ndarray,
+    Vd: np.ndarray,
+    det_r: np.ndarray,
+    md_r: np.ndarray,
+    qb: np.ndarray,
+    faces: np.ndarray,
+    Vb: np.ndarray,
+) -> tuple[float, str, np.ndarray, str]:
+    """The level that bounds a PID-PBC's region before torque limits, (V_d, binding, q,
+    detail): the lowest of the interior sample where A5 or A7 fails (V_d ``Vd``, ratios
+    ``det_r``, ``md_r`` at ``qs``) and the lowest boundary samples (``qb`` on ``faces``, V_d
+    ``Vb``), each refined with ``refine``; V_d(q*) itself when A7 fails at q*."""
+    V, det_margin = ctrl.desired_potential, lev.det_margin
+    candidates: list[tuple[float, str, np.ndarray, str]] = []
+    for name, bad, what in (
+        ("A5", det_r <= det_margin, f"det K(q_u)/det K(q_u*) falls to {det_margin:g}"),
+        ("A7", md_r <= MD_TOLERANCE, "M_d(q_u) stops being positive definite"),
+    ):
+        if np.any(bad):
+            k = int(np.flatnonzero(bad)[np.argmin(Vd[bad])])
+            q = _refine_bad(lev, box, qs[k], name) if refine else qs[k]
+            q = q if V(q) < Vd[k] else qs[k]
+            candidates.append((V(q), name, q, what))
+    for k in np.argsort(Vb)[: 2 if refine else 1]:
+        q = refine_face(V, box, qb[k], int(faces[k])) if refine else qb[k]
+        detail = face_detail(ctrl.robot.coordinate_names, q, int(faces[k]))
+        candidates.append((V(q), "domain", q, detail))
+    hessian_ratio = gain_checks.spectrum(gain_checks.vd_hessian_of(ctrl))[1]
+    if not (lev.good(ctrl.q_star[None])[0] and hessian_ratio > gain_checks.HESSIAN_RTOL):
+        return (
+            V(ctrl.q_star),
+            "equilibrium",
+            ctrl.q_star.copy(),
+            "A7 fails at q* itself (M_d(q*) or the Hessian of V_d at q* is not positive definite)",
+        )
+    return min(candidates, key=lambda c: c[0])
 
 
 def _hessian_ratio(X: np.ndarray, Hu: np.ndarray, g: Gains, KI: np.ndarray) -> float:
