@@ -212,6 +212,28 @@ def _decay(ctrl: IDAPBC) -> tuple[float, np.ndarray]:
     return -float(poles.real.max()), poles
 
 
+def _searched(
+    closed: _Closed, objective: str, seed: int, maxiter: int, popsize: int
+) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:
+    """The designs (kappa, M_d*, P, K_v) that differential evolution finds over the log10
+    scales of ``LOG_BOUNDS``: one free search for ``"decay"``, one per kappa of ``KAPPAS``
+    (held fixed) for ``"region"``."""
+    bounds = np.array(LOG_BOUNDS)
+    designs = []
+    for k in [None] if objective == "decay" else np.log10(KAPPAS):
+        lead = [] if k is None else [k]  # the log10 kappa held fixed, if any
+        free = bounds[len(lead) :]
+        res = optimize.differential_evolution(
+            lambda y, lead=lead: closed.cost(np.concatenate([lead, y])), free, seed=seed,
+            maxiter=int(maxiter), popsize=int(popsize), init="latinhypercube", polish=True,
+            tol=1e-8,
+        )  # fmt: skip
+        y = np.clip(np.asarray(res.x, dtype=float), free[:, 0], free[:, 1])
+        Md, P, Kv = closed.design(np.concatenate([lead, y]))
+        designs.append((float(Md[0, 0] / closed.M[0, 0]), Md, P, Kv))
+    return designs
+
+
 def tune_idapbc(
     robot: Robot,
     q_star: ArrayLike,
@@ -252,7 +274,6 @@ def tune_idapbc(
     default = IDAPBC(robot, q)
     closed = _Closed(robot, q, default.r)
     limit = torque_limit(robot, torque_limits)
-    bounds = np.array(LOG_BOUNDS)
     notes: list[str] = []
     Design = tuple[float, np.ndarray, np.ndarray, np.ndarray]
     Best = tuple[float, IDAPBC, RegionEstimate, float]
@@ -274,18 +295,7 @@ def tune_idapbc(
         assert top is not None  # the default design builds (it is built above)
         return top
 
-    designs: list[Design] = []
-    for k in [None] if objective == "decay" else np.log10(KAPPAS):
-        lead = [] if k is None else [k]  # the log10 kappa held fixed, if any
-        free = bounds[len(lead) :]
-        res = optimize.differential_evolution(
-            lambda y, lead=lead: closed.cost(np.concatenate([lead, y])), free, seed=seed,
-            maxiter=int(maxiter), popsize=int(popsize), init="latinhypercube", polish=True,
-            tol=1e-8,
-        )  # fmt: skip
-        y = np.clip(np.asarray(res.x, dtype=float), free[:, 0], free[:, 1])
-        Md, P, Kv = closed.design(np.concatenate([lead, y]))
-        designs.append((float(Md[0, 0] / closed.M[0, 0]), Md, P, Kv))
+    designs = _searched(closed, objective, seed, maxiter, popsize)
     untuned = (default.inertia, default.potential_gain, default.K_v)
     designs.append((closed.scales(*untuned)[0], *untuned))
     value, ctrl, region, _ = pick("a searched design of kappa", objective == "region", designs)
