@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import overload
 
 import numpy as np
@@ -56,6 +56,9 @@ from ._types import fields_of
 __all__ = ["Equilibrium", "EquilibriumTable", "equilibria", "nearest_equilibrium"]
 
 _KINDS = ("minimum", "maximum", "saddle", "degenerate", "flat")
+#: The fields an :class:`EquilibriumTable` copies from the root find's record: all but the
+#: roots (its entries), the flat coordinates (it names them) and q_a (given).
+_FROM_SEARCH = [f.name for f in fields(Search) if f.name not in ("roots", "flat", "q_a")]
 
 
 @dataclass(frozen=True, repr=False, eq=False)
@@ -219,8 +222,7 @@ class EquilibriumTable(Result):
 
     # ------------------------------------------------------------------ Result hooks
     def _title(self) -> str:
-        s = len(self.box[0])
-        names = ", ".join(self.coordinate_names[:s])
+        names = ", ".join(self.coordinate_names[: len(self.box[0])])
         return (
             f"Equilibria of robot {self.robot_name!r}: {len(self)} assignable q_u* ({names}) "
             f"with grad V_u(q_u*) = 0 (eq. (25) [nabvu1]), q_a* = {full_precision(self.q_a)}"
@@ -241,7 +243,7 @@ class EquilibriumTable(Result):
     def _table(self) -> Table | None:
         if not self.entries:
             return None
-        s = len(self.box[0])
+        qu = self.coordinate_names[: len(self.box[0])]  # the unactuated coordinates
         rows = tuple(
             (
                 str(i),
@@ -253,31 +255,20 @@ class EquilibriumTable(Result):
             )
             for i, e in enumerate(self.entries)
         )
-        head = (
-            "#",
-            "type of V_u",
-            *self.coordinate_names[:s],
-            "|grad V_u|",
-            "Hessian eigenvalues",
-            "q* (pass as q_star)",
-        )
+        head = ("#", "type of V_u", *qu, "|grad V_u|", "Hessian eigenvalues", "q* (pass as q_star)")
         return Table(head, rows)
 
     def _footer(self) -> list[str]:
         seed = f", seed {self.seed}" if self.method != "grid" else ""
         s = len(self.box[0])
+        zero = f"; Hessian eigenvalues within {self.hessian_tolerance:.3g} of 0 count as 0"
         return [
             f"Multi-start root find: {self.starts} starts ({self.method}{seed}) over "
             f"{domain_text(self.coordinate_names[:s], self.box)}; scipy.optimize.root (hybr) "
             f"with the analytical Hessian; {self.evaluations} gradient evaluations, "
             f"{self.failed} starts reached no root. Tolerance |grad V_u| <= "
             f"{self.tolerance:.3g}; roots within {DEDUP_TOL:g} merged"
-            + (
-                f"; Hessian eigenvalues within {self.hessian_tolerance:.3g} of 0 count as 0"
-                if len(self.flat) < s
-                else ""
-            )
-            + ". Evidence on the starts, not a proof."
+            f"{zero if len(self.flat) < s else ''}. Evidence on the starts, not a proof."
         ]
 
     def _repr_items(self) -> list[str]:
@@ -313,13 +304,14 @@ def _same_poses(table: EquilibriumTable) -> list[str]:
 def _check(
     robot: object, equilibrium_tol: object, starts: object, seed: object
 ) -> tuple[float, int, int]:
+    """The arguments checked: (absolute tolerance on |grad V_u| [N m or N], starts, seed)."""
     if not isinstance(robot, Robot):
         raise ConfigurationError(
             f"robot must be a pidpbc_pin.Robot (from Robot.from_urdf or load_model), got "
             f"{type(robot).__name__} {robot!r:.60}"
         )
     tol = validation.tolerance(equilibrium_tol, "equilibrium_tol", EQUILIBRIUM_TOLERANCE)
-    return tol, validation.samples(starts, "starts"), validation.seed(seed)
+    return tol * robot.gradient_scale(), validation.samples(starts, "starts"), validation.seed(seed)
 
 
 def _entry(robot: Robot, root: Stationary, q_a: FloatArray, found: Search) -> Equilibrium:
@@ -369,9 +361,8 @@ def equilibria(
     Raises:
         ConfigurationError: bad arguments.
     """
-    tol, starts, seed = _check(robot, equilibrium_tol, starts, seed)
+    tol_abs, starts, seed = _check(robot, equilibrium_tol, starts, seed)
     qa = np.zeros(robot.m) if q_a is None else validation.state_vector(robot, q_a, "q_a", robot.m)
-    tol_abs = tol * robot.gradient_scale()
     found = _equilibrium.search(
         robot, qa, tol_abs=tol_abs, xtol=ROOT_XTOL, starts=starts, seed=seed
     )
@@ -381,16 +372,9 @@ def equilibria(
         entries,
         qa,
         tuple(robot.coordinate_names[i] for i in found.flat),
-        found.box,
-        found.starts,
-        found.method,
-        found.seed,
-        found.tolerance,
-        found.hessian_tolerance,
-        found.evaluations,
-        found.failed,
-        robot.name,
-        robot.coordinate_names,
+        robot_name=robot.name,
+        coordinate_names=robot.coordinate_names,
+        **{k: getattr(found, k) for k in _FROM_SEARCH},
     )
 
 
@@ -420,12 +404,11 @@ def nearest_equilibrium(
         EquilibriumError: no root of eq. (25) [nabvu1] meets the tolerance.
         ConfigurationError: bad arguments (a guess of neither n nor s numbers).
     """
-    tol, starts, seed = _check(robot, equilibrium_tol, starts, seed)
+    tol_abs, starts, seed = _check(robot, equilibrium_tol, starts, seed)
     g = validation.vector("guess", guess)
     if g.size == robot.s and robot.s != robot.n:
         g = np.concatenate([g, np.zeros(robot.m)])
     g = validation.state_vector(robot, g, "guess")
-    tol_abs = tol * robot.gradient_scale()
     found = _equilibrium.nearest(
         robot, g, tol_abs=tol_abs, xtol=ROOT_XTOL, starts=starts, seed=seed
     )
