@@ -16,7 +16,6 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 
 from .. import validation
 from ..assumptions import IN_CLASS, AssumptionReport, check_assumptions
@@ -32,8 +31,12 @@ __all__ = ["MAX_SUBSETS", "ActuationChoice", "ActuationTable", "find_actuations"
 
 #: Largest number of actuation subsets :func:`find_actuations` checks in one call.
 MAX_SUBSETS = 4096
+#: What a choice of actuation keeps of the robot it is made on (Robot's keywords).
+_KEPT = ("gravity", "springs", "urdf_xml", "package_dirs", "name", "source")
 #: first_failure, residual, tolerance, worst_q and message of an :class:`ActuationChoice`
 _Verdict = tuple[str | None, float, float, np.ndarray | None, str]
+#: A sampling box per joint name, ``{joint: (lower, upper)}``
+_JointBox = Mapping[str, Sequence[float]]
 
 
 @dataclass(frozen=True)
@@ -201,25 +204,14 @@ def _base_robot(urdf_or_robot: Robot | str | os.PathLike[str]) -> Robot:
 
 
 def _with_actuation(base: Robot, actuated: Sequence[str]) -> Robot:
-    return Robot(
-        pin.Model(base.model),
-        list(actuated),
-        gravity=base.gravity,
-        springs=base.springs,
-        urdf_xml=base.urdf_xml,
-        package_dirs=base.package_dirs,
-        name=base.name,
-        source=base.source,
-    )
+    """The mechanism of ``base`` (its own copy of the model) with other actuated joints."""
+    return Robot(base.model, list(actuated), **{k: getattr(base, k) for k in _KEPT})
 
 
 def _choice(
-    base: Robot,
-    actuated: tuple[str, ...],
-    samples: int,
-    seed: int,
-    domain: Mapping[str, Sequence[float]] | None,
+    base: Robot, actuated: tuple[str, ...], samples: int, seed: int, domain: _JointBox | None
 ) -> ActuationChoice:
+    """The checker's verdict on one choice of actuated joints."""
     nan = float("nan")
     try:
         robot = _with_actuation(base, actuated)
@@ -286,15 +278,12 @@ def find_actuations(
             count and how to narrow it), a bad ``max_actuated``, ``candidates`` or
             ``domain``, fewer than two movable joints.
     """
-    samples = validation.samples(samples)
-    seed = validation.seed(seed)
+    samples, seed = validation.samples(samples), validation.seed(seed)
     base = _base_robot(urdf_or_robot)
     joints = tuple(base.joint_names)
     n = len(joints)
-    if candidates is None:
-        wanted = list(joints)
-    else:
-        wanted = [candidates] if isinstance(candidates, str) else list(candidates)
+    wanted = joints if candidates is None else candidates
+    wanted = [wanted] if isinstance(wanted, str) else list(wanted)
     if not wanted or any(j not in joints for j in wanted):
         raise ConfigurationError(
             f"candidates must be movable joints of {base.name!r}, got {candidates!r}; "
