@@ -76,10 +76,8 @@ def _fmt(z: complex) -> str:
 def _weight(name: str, value: ArrayLike, size: int, strict: bool) -> np.ndarray:
     """A weight matrix from a scalar, a diagonal (size,) or a (size, size) array, checked."""
     arr = np.asarray(value, dtype=float)
-    if arr.ndim == 0:
-        arr = float(arr) * np.eye(size)
-    elif arr.shape == (size,):
-        arr = np.diag(arr)
+    if arr.ndim == 0 or arr.shape == (size,):  # a diagonal
+        arr = np.diag(np.broadcast_to(arr, (size,)))
     if arr.shape != (size, size):
         raise ConfigurationError(
             f"weight {name} has shape {np.shape(value)}; expected a scalar, ({size},) for a "
@@ -114,8 +112,8 @@ def bryson_weights(
     Returns:
         (Q, R) for :class:`LQR`.
     """
-    n, m = robot.n, robot.m
     parts = []
+    n, m = robot.n, robot.m
     for name, val, size in (("q_max", q_max, n), ("v_max", v_max, n), ("tau_max", tau_max, m)):
         arr = np.asarray(val, dtype=float)
         arr = np.full(size, arr) if arr.ndim == 0 else arr
@@ -137,14 +135,13 @@ def _check_stabilisable(lin: Linearization, Q: np.ndarray) -> None:
     imaginary axis (observability through Q): the CARE has a stabilising solution iff both
     pass."""
     A, B = lin.A, lin.B
-    N = A.shape[0]
     scale = max(1.0, float(np.abs(A).max()), float(np.abs(B).max()))
     w, V = np.linalg.eigh(Q)
     Qh = (V * np.sqrt(np.clip(w, 0.0, None))) @ V.T  # Q^(1/2), Q >= 0
     for lam in np.linalg.eigvals(A):
         if lam.real < -AXIS_TOLERANCE * scale:
             continue
-        shifted = A - lam * np.eye(N)
+        shifted = A - lam * np.eye(len(A))
         U, sv, _ = np.linalg.svd(np.hstack([shifted, B]))
         if sv[-1] <= RANK_TOLERANCE * scale:
             states = _dominant_states(U[:, -1], lin.state_names)
@@ -220,10 +217,8 @@ class LQR:
         R: ArrayLike | None = None,
     ) -> None:
         lin = linearize(robot, q_star)
-        self.robot = robot
-        self.linearization = lin
-        self.q_star = lin.q_star
-        self.tau_star = lin.tau_star
+        self.robot, self.linearization = robot, lin
+        self.q_star, self.tau_star = lin.q_star, lin.tau_star
         self.Q = _weight("Q", 1.0 if Q is None else Q, 2 * robot.n, strict=False)
         self.R = _weight("R", 1.0 if R is None else R, robot.m, strict=True)
         _check_stabilisable(lin, self.Q)
@@ -249,10 +244,8 @@ class LQR:
         )
 
     # ------------------------------------------------------------------ the protocol
-    @property
-    def state_size(self) -> int:
-        """0: a static state feedback."""
-        return 0
+    #: 0: a static state feedback.
+    state_size = 0
 
     def initial_state(self, q0: ArrayLike, v0: ArrayLike) -> np.ndarray:
         """The (empty) controller state."""
@@ -335,8 +328,7 @@ class LQR:
         model, f(x) = (qdot, qdd(q, qdot, tau(q, qdot))) by ``pin.aba``. Near x* it tends
         to -(x - x*)^T (Q + K^T R K)(x - x*)."""
         e = self.error(q, v)
-        n = self.robot.n
-        qv, vv = e[:n] + self.q_star, e[n:]
+        qv, vv = e[: self.robot.n] + self.q_star, e[self.robot.n :]
         f = np.concatenate([vv, self.robot.forward_dynamics(qv, vv, self.torque(qv, vv))])
         return float(2.0 * e @ self.P @ f)
 
