@@ -68,14 +68,7 @@ _GAIN_NAMES = ("ke", "ka", "ku", "KP", "KI", "KD")
 #: scipy.optimize, loaded with the first search
 _optimize = LazyModule("scipy.optimize")
 
-__all__ = [
-    "DomainSearch",
-    "DomainSide",
-    "NominalRun",
-    "TuningResult",
-    "nominal_run",
-    "tune_gains",
-]
+__all__ = ["DomainSearch", "DomainSide", "NominalRun", "TuningResult", "nominal_run", "tune_gains"]
 
 #: Floor of min eig(M_d)/max eig(M_d) on the samples that the tuner asks for (A7).
 TUNE_MD_FLOOR = 1e-6
@@ -96,8 +89,8 @@ MIX_EVALUATIONS = 40
 METHODS = ("pidpbc", "idapbc")
 
 
-def _vec(x: ArrayLike, precision: int = 4) -> str:
-    return np.array2string(np.asarray(x), precision=precision, separator=", ")
+def _vec(x: ArrayLike | None, precision: int = 4) -> str:
+    return "-" if x is None else np.array2string(np.asarray(x), precision=precision, separator=", ")
 
 
 # ---------------------------------------------------------------------------- nominal run
@@ -282,12 +275,7 @@ class TuningResult(Result):
         return f"Tuned PID-PBC gains for {self.robot_name!r} at q* = {_vec(self.controller.q_star)}"
 
     def _lines(self) -> list[str]:
-        peak = "-" if self.peak_torque is None else _vec(self.peak_torque)
-        limit = (
-            " (no limit)"
-            if self.torque_limit is None
-            else f" within the limit {_vec(self.torque_limit)}"
-        )
+        limit = f" within the limit {_vec(self.torque_limit)}"
         lines = [
             f"  gains        {_gains_repr(self.gains)}",
             f"  signs        (ke, ka, ku) = {self.sign_pattern}; Lemma 1 sign condition: "
@@ -298,7 +286,8 @@ class TuningResult(Result):
             f"{domain_text(self.coordinate_names, self.domain)}",
             f"  region       level {self.region.level:.4g} of H_d, bound by "
             f"{self.region.binding}; {self.region.fraction:.1%} of the domain's samples at rest",
-            f"  torque       peak |tau| over the region {peak}{limit}",
+            f"  torque       peak |tau| over the region {_vec(self.peak_torque)}"
+            f"{' (no limit)' if self.torque_limit is None else limit}",
             f"  nominal run  from rest at q0 = {_vec(self.nominal.q0, 3)}: "
             f"{self.nominal.status}, peak |tau| = {_vec(self.nominal.peak_torque)}",
             f"  search       objective {self.objective!r} = {self.value:.4g}; "
@@ -318,23 +307,16 @@ class TuningResult(Result):
     @property
     def domain_reason(self) -> str:
         """Why the domain stops where it does (per side), or that it was given."""
-        if self.domain_search is None:
-            return "given by the caller"
-        return self.domain_search.reason()
+        return "given by the caller" if self.domain_search is None else self.domain_search.reason()
 
     def _repr_items(self) -> list[str]:
-        return [
-            repr(self.robot_name),
-            _gains_repr(self.gains),
-            f"decay_rate={self.decay_rate:.4g}",
-        ]
+        return [repr(self.robot_name), _gains_repr(self.gains), f"decay_rate={self.decay_rate:.4g}"]
 
     def _content(self) -> dict[str, object]:
-        g = self.gains
         return {
             **evidence(self.samples, self.seed, self.domain),
             "q_star": self.controller.q_star,
-            "gains": fields_of(g, *_GAIN_NAMES),
+            "gains": fields_of(self.gains, *_GAIN_NAMES),
             "decay_rate": self.decay_rate,
             "poles": {"real": self.poles.real, "imag": self.poles.imag},
             **fields_of(self, "objective", "value", "sign_pattern", "lemma1", "notes"),
@@ -368,14 +350,11 @@ def gains_text(gains: Gains) -> str:
     parts = []
     for name in _GAIN_NAMES:
         a = np.asarray(getattr(gains, name), dtype=float)
-        if a.ndim != 0:
-            d = np.diag(a)
-            if not (np.allclose(a, np.diag(d), rtol=0, atol=0) and np.all(d == d[0])):
-                raise ConfigurationError(
-                    f"gain {name} is a matrix; the --gains syntax takes scalars only"
-                )
-            a = d[0]
-        parts.append(f"{name}={float(a)!r}")
+        if a.ndim and not np.array_equal(a, a[0, 0] * np.eye(len(a))):
+            raise ConfigurationError(
+                f"gain {name} is a matrix; the --gains syntax takes scalars only"
+            )
+        parts.append(f"{name}={float(a.flat[0])!r}")
     return ",".join(parts)
 
 
@@ -388,7 +367,8 @@ _INFEASIBLE = 1e6
 class _Problem:
     """Everything the objective needs, fixed before the search, on the box ``bank_box``;
     the samples are drawn on first use. ``probe``: a feasibility probe of the domain search
-    (A5 and A7 only: the bank without potentials)."""
+    (A5 and A7 only: the bank without potentials; the domain search gives it the budget
+    :data:`PROBE_MAXITER`, :data:`PROBE_POPSIZE`)."""
 
     robot: Robot
     q_star: np.ndarray
@@ -406,10 +386,11 @@ class _Problem:
     popsize: int
     probe: bool = False
 
-    @property
-    def dims(self) -> int:
-        """Number of log-magnitudes searched: |k_u| and K_P, K_I, K_D (scalars or diagonals)."""
-        return 1 + 3 * (self.robot.m if self.diagonal else 1)
+    @functools.cached_property
+    def bounds(self) -> list[tuple[float, float]]:
+        """Of the log10-magnitudes searched: |k_u|, then K_P, K_I, K_D (scalars or diagonals)."""
+        k = self.robot.m if self.diagonal else 1
+        return [LOG_BOUNDS["ku"]] + [LOG_BOUNDS[g] for g in ("KP", "KI", "KD") for _ in range(k)]
 
     def controller(self, g: Gains) -> PIDPBC:
         """The PID-PBC with gains g at q* (the class check already done)."""
@@ -454,8 +435,8 @@ def _unpack(x: np.ndarray, ka: float, sku: float, diagonal: bool) -> Gains:
     return Gains(ke=1.0, ka=ka, ku=float(sku * 10.0 ** x[0]), KP=KP, KI=KI, KD=KD)
 
 
-#: The tuner's constraints: name -> (margin, worst sample or None); each margin must be >= 0.
-_Margins = dict[str, tuple[float, np.ndarray | None]]
+#: The tuner's constraints: name -> (margin, worst sample); each margin must be >= 0.
+_Margins = dict[str, tuple[float, np.ndarray]]
 
 
 def _margins(p: _Problem, g: Gains) -> _Margins:
@@ -565,8 +546,7 @@ class _Objective:
                 self.least = (viol, g, marg)
             return _INFEASIBLE + viol
         if self.mode == "feasibility":
-            if self.found is None:
-                self.found = x.copy()
+            self.found = x.copy() if self.found is None else self.found
             return -1.0
         try:
             ctrl = p.controller(g)
@@ -582,59 +562,50 @@ class _Objective:
         return -rate
 
 
-def _bounds(dims: int) -> list[tuple[float, float]]:
-    k = (dims - 1) // 3
-    return [LOG_BOUNDS["ku"]] + [LOG_BOUNDS[name] for name in ("KP", "KI", "KD") for _ in range(k)]
-
-
-def _evolve(
-    obj: _Objective,
-    maxiter: int,
-    popsize: int,
-    x0: np.ndarray | None = None,
-    tol: float = 1e-8,
-    callback: Callable[[object], None] | None = None,
-) -> tuple[np.ndarray, float]:
+def _evolve(obj: _Objective, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """Seeded differential evolution (Latin hypercube start, no polish) on the
-    log-magnitudes; ``x0``, when given, replaces the first member of the initial
-    population."""
+    log-magnitudes, with the problem's budget; ``x0``, when given, replaces the first member
+    of the initial population. A feasibility probe runs to the end of its budget (no
+    convergence test) unless a feasible candidate stops it (:meth:`_Objective.stop`)."""
+    p = obj.p
     res = _optimize.differential_evolution(
         obj,
-        _bounds(obj.p.dims),
-        seed=obj.p.seed,
-        maxiter=maxiter,
-        popsize=popsize,
-        tol=tol,
+        p.bounds,
+        seed=p.seed,
+        maxiter=p.maxiter,
+        popsize=p.popsize,
+        tol=0.0 if p.probe else 1e-8,
         polish=False,
         init="latinhypercube",
         updating="immediate",
         x0=x0,
-        callback=callback,
+        callback=obj.stop if p.probe else None,
     )
     return np.asarray(res.x), float(res.fun)
 
 
+def _polish(
+    p: _Problem, f: Callable[[np.ndarray], float], x: np.ndarray, fx: float, fev: int, fatol: float
+) -> tuple[np.ndarray, float]:
+    """Nelder-Mead from x (where f is fx) within the bounds of p, at most ``fev``
+    evaluations: the better of x and where it ends."""
+    options = {"maxfev": fev, "xatol": 1e-4, "fatol": fatol}
+    res = _optimize.minimize(f, x, method="Nelder-Mead", bounds=p.bounds, options=options)
+    return (np.asarray(res.x), float(res.fun)) if float(res.fun) < fx else (x, fx)
+
+
 def _search(obj: _Objective, x0: np.ndarray | None = None) -> tuple[np.ndarray, float]:
     """:func:`_evolve` with the problem's budget, then Nelder-Mead from its best."""
-    x, f = _evolve(obj, obj.p.maxiter, obj.p.popsize, x0)
-    if f < _INFEASIBLE:
-        nm = _optimize.minimize(
-            obj,
-            x,
-            method="Nelder-Mead",
-            bounds=_bounds(obj.p.dims),
-            options={"maxfev": 30 * len(x), "xatol": 1e-4, "fatol": 1e-7},
-        )
-        if float(nm.fun) < f:
-            x, f = np.asarray(nm.x), float(nm.fun)
-    return x, f
+    x, f = _evolve(obj, x0)
+    return _polish(obj.p, obj, x, f, 30 * len(x), 1e-7) if f < _INFEASIBLE else (x, f)
 
 
 def _best(
     p: _Problem, mode: str, start: tuple[tuple[float, float], np.ndarray] | None
-) -> tuple[tuple[float, _Objective, np.ndarray] | None, list[_Objective]]:
-    """The best feasible (value, objective, x) of a :func:`_search` per sign pattern (None
-    when none is feasible), and the objectives; ``start``: (pattern, x0) to start from."""
+) -> tuple[tuple[float, _Objective, np.ndarray], list[_Objective]]:
+    """The best feasible (value, objective, x) of a :func:`_search` per sign pattern, and
+    the objectives; ``start``: (pattern, x0) to start from. GainError when none is
+    feasible (:func:`_infeasible`)."""
     best: tuple[float, _Objective, np.ndarray] | None = None
     objs = []
     for pattern in p.patterns:
@@ -643,6 +614,8 @@ def _best(
         x, f = _search(obj, start[1] if start is not None and start[0] == pattern else None)
         if f < _INFEASIBLE and (best is None or f < best[0]):
             best = (f, obj, x)
+    if best is None:
+        raise _infeasible(objs)
     return best, objs
 
 
@@ -657,19 +630,14 @@ def _sign_of_keku(robot: Robot, q_star: np.ndarray) -> float:
     Hu = robot.potential_hessian(q_star)[:s, :s]
     lam, vec = np.linalg.eigh(0.5 * (Hu + Hu.T))
     scale = max(float(np.abs(lam).max()), energy_scale(robot), 1e-300)
-    names = robot.coordinate_names[:s]
-
-    def direction(k: int) -> str:
-        return (
-            "(" + ", ".join(f"{c}: {v:+.3g}" for c, v in zip(names, vec[:, k], strict=True)) + ")"
-        )
-
+    names = robot.coordinate_names[:s]  # the eigenvectors in words:
+    dirs = [", ".join(f"{c}: {v:+.3g}" for c, v in zip(names, col, strict=True)) for col in vec.T]
     flat = np.abs(lam) <= 1e-8 * scale
     if np.any(flat):
         k = int(np.flatnonzero(flat)[0])
         raise GainError(
             f"A7 cannot hold at q* for any gains: V_u is flat at q_u* along the direction "
-            f"{direction(k)} (eigenvalue {lam[k]:.3g} of its Hessian), so along the null space "
+            f"({dirs[k]}) (eigenvalue {lam[k]:.3g} of its Hessian), so along the null space "
             "of J = [(ka - ku) m_aa^-1 m_au, ka I] the Hessian of V_d at q*, ke ku "
             "Hess V_u(q_u*), is singular whatever the gains: V_d has no strict minimum there "
             "(add a spring on that joint, or pick another q*)"
@@ -677,7 +645,7 @@ def _sign_of_keku(robot: Robot, q_star: np.ndarray) -> float:
     if lam[0] < 0 < lam[-1]:
         raise GainError(
             "A7 cannot hold at q* for any gains: V_u has a saddle at q_u* (Hessian eigenvalues "
-            f"{lam[0]:.3g} along {direction(0)} and {lam[-1]:.3g} along {direction(s - 1)}), "
+            f"{lam[0]:.3g} along ({dirs[0]}) and {lam[-1]:.3g} along ({dirs[-1]})), "
             "so ke ku Hess V_u(q_u*) is indefinite for either sign of ke ku and V_d cannot have "
             "a minimum at q*"
         )
@@ -689,60 +657,52 @@ def _patterns(
 ) -> tuple[list[tuple[float, float]], bool, list[str]]:
     """Sign patterns (k_a, sign k_u) to search with k_e = 1, whether Lemma 1 holds on them,
     and notes."""
-    notes: list[str] = []
-    if sigma > 0:
-        if lemma1 is False:
-            return [(1.0, 1.0), (-1.0, 1.0)], False, notes
-        return [(1.0, 1.0)], True, notes
+    if sigma > 0:  # lemma1 False: both signs of k_a; "auto" or True: Lemma 1's alone
+        return ([(1.0, 1.0), (-1.0, 1.0)], False, []) if not lemma1 else ([(1.0, 1.0)], True, [])
     why = (
         "V_u has a maximum at q_u* (e.g. an upright pendulum): A7 needs ke ku < 0, so "
         "sign(ke) = sign(ka) = sign(ku) (Lemma 1, eq. (18) [sigcon]) cannot hold with it (remark "
         "R2 of the paper); the passivity argument of Sec. 3 is given up, Prop. 3's "
         "Lyapunov argument is kept"
     )
-    if lemma1 is True:
+    if lemma1 and not isinstance(lemma1, str):  # True (NumPy's too)
         raise GainError(f"Lemma 1's sign condition and A7 cannot both hold: {why}")
-    notes.append(why)
-    return [(1.0, -1.0), (-1.0, -1.0)], False, notes
+    return [(1.0, -1.0), (-1.0, -1.0)], False, [why]
 
 
-def _least_violating(
-    objs: list[_Objective],
-) -> tuple[Gains, str, float, np.ndarray | None, str] | None:
-    """Of the least violating gains the objectives saw (None if they saw none): the gains,
-    their worst constraint, its margin, the configuration where it is worst and " at q =
-    ..." naming it."""
+def _failure(objs: list[_Objective]) -> tuple[str, str, np.ndarray, Gains] | None:
+    """The worst constraint of the least violating gains the objectives (of one problem)
+    saw (None if they saw none): the condition (``"A5"`` or ``"A7"``), what fails in words,
+    the configuration where it is worst, and the gains."""
+    det_margin = objs[0].p.det_margin
     least = min((o.least for o in objs if o.least is not None), key=lambda t: t[0], default=None)
     if least is None:
         return None
     _, g, marg = least
     name, (val, q) = min(marg.items(), key=lambda kv: kv[1][0])
-    at = "" if q is None else f" at q = {_vec(q)}"
-    return g, name, val, q, at
-
-
-def _infeasible(
-    objs: list[_Objective], box: tuple[np.ndarray, np.ndarray], robot: Robot, det_margin: float
-) -> GainError:
-    """The GainError for a search that found no gains meeting the conditions."""
-    least = _least_violating(objs)
-    where = domain_text(robot.coordinate_names, box)
-    if least is None:
-        return GainError(f"no gains could be evaluated on the domain {where}")
-    g, name, val, q, at = least
     what = {
-        "A5": f"det K(q_u)/det K(q_u*) >= {det_margin:g} (well-posedness with a margin): the "
-        f"best gains found still reach {val + det_margin:.3g}{at}, so K(q_u) becomes "
-        "singular inside the domain",
-        "A7": f"M_d(q_u) > 0: the best gains found still reach min eig/max eig "
-        f"{val + TUNE_MD_FLOOR:.3g}{at}",
-        "hessian": "an isolated minimum of V_d at q* (its Hessian stays indefinite)",
+        "A5": f"det K(q_u)/det K(q_u*) >= {det_margin:g} (A5, well-posedness with a margin): "
+        f"the least violating gains reach {val + det_margin:.3g} at q = {_vec(q)}, K(q_u) "
+        "near singular",
+        "A7": "M_d(q_u) > 0 (A7): the least violating gains reach min eig/max eig "
+        f"{val + TUNE_MD_FLOOR:.3g} at q = {_vec(q)}",
+        "hessian": "an isolated minimum of V_d at q* (A7): its Hessian stays indefinite",
     }[name]
+    return ("A5" if name == "A5" else "A7"), what, q, g
+
+
+def _infeasible(objs: list[_Objective]) -> GainError:
+    """The GainError for a search (the objectives of one problem) that found no gains
+    meeting the conditions on the problem's domain."""
+    failure = _failure(objs)
+    where = domain_text(objs[0].p.robot.coordinate_names, objs[0].p.bank_box)
+    if failure is None:
+        return GainError(f"no gains could be evaluated on the domain {where}")
+    condition, what, _, g = failure
     return GainError(
         f"no gains meet A5 and A7 on the domain {where}: the condition that fails is "
-        f"{'A7' if name == 'hessian' else name}, {what} (least violating gains: "
-        f"{_gains_repr(g)}); narrow the domain around q*, e.g. where the coupling m_au(q_u) "
-        "keeps its rank"
+        f"{condition}, {what} (least violating gains: {_gains_repr(g)}); narrow the domain "
+        "around q*, e.g. where the coupling m_au(q_u) keeps its rank"
     )
 
 
@@ -752,9 +712,8 @@ def _rounded(p: _Problem, g: Gains) -> Gains:
     for digits in (4, 6):
 
         def r(x: GainValue, d: int = digits) -> GainValue:
-            a = np.asarray(x, dtype=float)
-            out = np.vectorize(lambda v: float(f"{v:.{d}g}"))(a)
-            return float(out) if a.ndim == 0 else out
+            out = np.vectorize(lambda v: float(f"{v:.{d}g}"))(np.asarray(x, dtype=float))
+            return float(out) if out.ndim == 0 else out
 
         try:
             h = g.replace(**{k: r(getattr(g, k)) for k in _GAIN_NAMES})
@@ -859,8 +818,7 @@ class DomainSearch(Result):
         return {
             **{k: {"lower": lo, "upper": hi} for k, (lo, hi) in boxes.items()},
             "sides": [asdict(d) for d in self.sides],
-            "probes": self.probes,
-            "wall_time": self.wall_time,
+            **fields_of(self, "probes", "wall_time"),
         }
 
 
@@ -892,14 +850,9 @@ class _DomainSearch:
     """The documented search of :func:`tune_gains` for the largest feasible box."""
 
     def __init__(
-        self,
-        robot: Robot,
-        q_star: np.ndarray,
-        make: Callable[[tuple[np.ndarray, np.ndarray]], _Problem],
-        upright: bool,
-        det_margin: float,
+        self, robot: Robot, q_star: np.ndarray, make: Callable[..., _Problem], upright: bool
     ) -> None:
-        self.robot, self.q_star, self.make, self.det_margin = robot, q_star, make, det_margin
+        self.robot, self.q_star, self.make = robot, q_star, make
         self.probes = 0
         self.hint: tuple[tuple[float, float], np.ndarray] | None = None
         self.failed: list[_Objective] = []  # the objectives of the last failed probe
@@ -911,13 +864,11 @@ class _DomainSearch:
         for i, j in np.ndindex(robot.s, 2):
             sign = 2.0 * j - 1.0
             width = float(sign * ((self.lo0, self.hi0)[j][i] - q_star[i]))
-            if limited[i]:
-                why = "the joint's URDF limit"
-            else:
-                span = "pi" if robot.joint_kinds[i] != "prismatic" else f"{width:g} m"
-                why = f"the default span q* +- {span} (no usable joint limit)"
+            span = "pi" if robot.joint_kinds[i] != "prismatic" else f"{width:g} m"
+            why = f"the default span q* +- {span} (no usable joint limit)"
+            self.cap_reason[i, j] = ("limit", "the joint's URDF limit" if limited[i] else why)
             cap = _coupling_cap(robot, q_star, i, sign, width) if upright else width
-            self.cap_reason[i, j] = ("limit", why)
+            self.cap[i, j] = cap
             if cap < width:
                 self.cap_reason[i, j] = (
                     "coupling",
@@ -926,7 +877,6 @@ class _DomainSearch:
                     "loss A7 cannot hold for any gains at a maximum of V_u (M_d's block "
                     "ke ku m_uu < 0 on the null space of m_au)",
                 )
-            self.cap[i, j] = cap
 
     def box(self, ext: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         s = self.robot.s
@@ -940,16 +890,15 @@ class _DomainSearch:
         differential evolution (stopped at the first feasible candidate; the last feasible
         gains are tried first); the objectives of a failed probe are kept in ``failed``."""
         self.probes += 1
-        p = self.make(self.box(ext))
-        hint = self.hint
+        p = self.make(self.box(ext), probe=True, maxiter=PROBE_MAXITER, popsize=PROBE_POPSIZE)
         objs = []
-        for pattern in sorted(p.patterns, key=lambda pat: hint is None or pat != hint[0]):
+        for pattern in sorted(p.patterns, key=lambda pat: self.hint is None or pat != self.hint[0]):
             obj = _Objective(p, pattern[0], pattern[1], mode="feasibility")
             objs.append(obj)
-            if hint is not None and hint[0] == pattern:
-                obj(hint[1])
+            if self.hint is not None and self.hint[0] == pattern:
+                obj(self.hint[1])
             if obj.found is None:
-                _evolve(obj, PROBE_MAXITER, PROBE_POPSIZE, tol=0.0, callback=obj.stop)
+                _evolve(obj)
             if obj.found is not None:
                 self.hint = (pattern, obj.found)
                 return True
@@ -958,24 +907,11 @@ class _DomainSearch:
 
     def _why(self) -> tuple[str, str, np.ndarray | None]:
         """Why the last failed probe failed: (condition, text, where)."""
-        least = _least_violating(self.failed)
-        if least is None:
+        failure = _failure(self.failed)
+        if failure is None:
             return "A5", "no gains could be evaluated just beyond", None
-        _, name, val, q, at = least
-        if name == "A5":
-            text = (
-                f"just beyond, no gains were found keeping det K(q_u)/det K(q_u*) >= "
-                f"{self.det_margin:g} (A5): the least violating reach "
-                f"{val + self.det_margin:.3g}{at}"
-            )
-            return "A5", text, q
-        text = (
-            "just beyond, no gains were found keeping M_d(q_u) > 0 (A7): the least violating "
-            f"reach min eig/max eig {val + TUNE_MD_FLOOR:.3g}{at}"
-            if name == "A7"
-            else "just beyond, no gains were found with an isolated minimum of V_d at q* (A7)"
-        )
-        return "A7", text, q
+        condition, what, q, _ = failure
+        return condition, f"just beyond, no gains were found meeting {what}", q
 
     def _grow(
         self, ext: np.ndarray, i: int, j: int, bad: float
@@ -983,10 +919,8 @@ class _DomainSearch:
         """ext with side (i, j) grown alone: to the common scale ``bad`` that failed, to the
         full width, else bisected between; and why it stops (``None``: at the full width)."""
 
-        def grown(t: float) -> np.ndarray:
-            out = ext.copy()
-            out[i, j] = t
-            return out
+        def grown(t: float) -> np.ndarray:  # ext with entry (i, j) (row-major 2 i + j) at t
+            return np.where(np.arange(ext.size).reshape(ext.shape) == 2 * i + j, t, ext)
 
         if not self.fits(grown(bad)):
             return ext, self._why()
@@ -999,14 +933,13 @@ class _DomainSearch:
         smallest box tried fails."""
         t0 = time.perf_counter()
         s = self.robot.s
-        ones = np.ones((s, 2))
-        ext = ones
+        ext = ones = np.ones((s, 2))
         why: dict[tuple[int, int], tuple[str, str, np.ndarray | None] | None] = {}
         if not self.fits(ones):
             # a common scale of the half-widths by bisection, then each side grown alone
             good, bad = _bisect(lambda t: self.fits(t * ones), 0.0, 1.0, BISECT_STEPS)
             if good == 0.0:
-                raise _infeasible(self.failed, self.box(bad * ones), self.robot, self.det_margin)
+                raise _infeasible(self.failed)  # on the smallest box tried, bad * ones
             ext = good * ones
             for i, j in np.ndindex(s, 2):
                 ext, why[i, j] = self._grow(ext, i, j, bad)
@@ -1015,11 +948,9 @@ class _DomainSearch:
         sides = []
         for i, j in np.ndindex(s, 2):
             edge = float((flo, fhi)[j][i])
-            reason, detail = self.cap_reason[i, j]
-            q = None
             stop = why.get((i, j))
-            if stop is not None:
-                reason, detail, q = stop
+            reason, detail, q = stop or (*self.cap_reason[i, j], None)
+            if stop:
                 detail = (
                     f"{DOMAIN_MARGIN:g} of the way to {edge:.4g}, the largest bound with "
                     f"feasible gains; {detail}"
@@ -1042,28 +973,23 @@ class _DomainSearch:
 
 
 # ---------------------------------------------------------------------------- entry point
+#: The integer options of :func:`tune_gains` and their least values.
+_INTEGER_OPTIONS = (("maxiter", 1), ("popsize", 4), ("mix_evaluations", 1))
+
+
 def _options(
-    objective: object,
-    lemma1: object,
-    det_margin: object,
-    maxiter: object,
-    popsize: object,
-    mix_evaluations: object,
+    objective: object, lemma1: object, det_margin: object, *integers: object
 ) -> dict[str, float] | None:
-    """The options of :func:`tune_gains` checked; the weights of a mixed objective (a
-    mapping), or None for "decay" / "region"."""
+    """The options of :func:`tune_gains` checked (``integers``: those of
+    :data:`_INTEGER_OPTIONS`, in order); the weights of a mixed objective (a mapping), or
+    None for "decay" / "region"."""
     if not (isinstance(lemma1, (bool, np.bool_)) or (isinstance(lemma1, str) and lemma1 == "auto")):
         raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
     if isinstance(det_margin, bool) or not (
         isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
     ):
         raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
-    integers = (
-        ("maxiter", maxiter, 1),
-        ("popsize", popsize, 4),
-        ("mix_evaluations", mix_evaluations, 1),
-    )
-    for name, val, lo in integers:
+    for (name, lo), val in zip(_INTEGER_OPTIONS, integers, strict=True):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
             raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
     if isinstance(objective, str) and objective in _OBJECTIVES:
@@ -1234,15 +1160,10 @@ def tune_gains(
     weights = _options(objective, lemma1, det_margin, maxiter, popsize, mix_evaluations)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
-    probe = PIDPBC(
-        robot,
-        Gains(ke=1.0, ka=1.0, ku=2.0),
-        q_star,
-        cancel_potential,
-        q_star_guess=q_star_guess,
-        _report=report,
-    )
-    q_eq = probe.q_star
+    any_gains = Gains(ke=1.0, ka=1.0, ku=2.0)  # q* resolved and checked as PIDPBC does
+    q_eq = PIDPBC(
+        robot, any_gains, q_star, cancel_potential, q_star_guess=q_star_guess, _report=report
+    ).q_star
     limit = torque_limit(robot, torque_limits)
     sigma = _sign_of_keku(robot, q_eq)
     patterns, holds1, notes = _patterns(sigma, lemma1)
@@ -1255,27 +1176,17 @@ def tune_gains(
     )  # fmt: skip
 
     search: DomainSearch | None = None
-    hint: tuple[tuple[float, float], np.ndarray] | None = None
     if domain is None:
-        probe_at = functools.partial(make, probe=True)
-        finder = _DomainSearch(robot, q_eq, probe_at, sigma < 0, float(det_margin))
+        finder = _DomainSearch(robot, q_eq, make, sigma < 0)
         search = finder.run()
         box, hint = search.domain, finder.hint
     else:
-        box = validation.domain(robot, domain, centre=q_eq)
+        box, hint = validation.domain(robot, domain, centre=q_eq), None
         validation.require_inside(robot, q_eq, box)
     p = make(box)
     best, objs = _best(p, "objective", hint)
-    if best is None:
-        raise _infeasible(objs, box, robot, float(det_margin))
     if limit is not None and label == "decay" and not weights:
-        best, limited = _limited_search(p, best)
-        if limited:
-            label = f"{label} x torque-limited region"
-            notes.append(
-                "the torque limit binds: the search maximised the decay rate times the "
-                "share of the domain's samples, at rest, in the torque-limited region"
-            )
+        best, label = _limited_search(p, best, notes)
     gains, mix = best[1].gains(best[2]), None
     if weights:
         mix = _Mix(best[1], weights, int(mix_evaluations))
@@ -1288,21 +1199,23 @@ def tune_gains(
 
 
 def _limited_search(
-    p: _Problem, best: tuple[float, _Objective, np.ndarray]
-) -> tuple[tuple[float, _Objective, np.ndarray], bool]:
+    p: _Problem, best: tuple[float, _Objective, np.ndarray], notes: list[str]
+) -> tuple[tuple[float, _Objective, np.ndarray], str]:
     """With a torque limit: if it binds at the decay optimum, a second search maximising
-    the decay rate times the torque-limited region's share (started from that optimum);
-    GainError when no gains leave any sample of the domain in the torque-limited region."""
+    the decay rate times the torque-limited region's share (started from that optimum),
+    noted in ``notes``; and the objective's label. GainError when no gains leave any sample
+    of the domain in the torque-limited region."""
     if _limited_region(p, best[1].gains(best[2]))[1] >= 1.0:  # the limit does not bind
-        return best, False
-    start = ((best[1].ka, best[1].sku), best[2])
-    out, _ = _best(p, "limited", start)
-    if out is None:  # pragma: no cover - x0 is feasible
-        return best, False
+        return best, "decay"
+    out, _ = _best(p, "limited", ((best[1].ka, best[1].sku), best[2]))  # x0 is feasible
     g = out[1].gains(out[2])
     if _limited_region(p, g)[0] <= 0.0:
         raise _torque_infeasible(p, g)
-    return out, True
+    notes.append(
+        "the torque limit binds: the search maximised the decay rate times the share of the "
+        "domain's samples, at rest, in the torque-limited region"
+    )
+    return out, "decay x torque-limited region"
 
 
 def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
@@ -1313,8 +1226,7 @@ def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
     scale = np.where(hi > lo, (hi - lo) / 2.0, 1.0)
     qs = p.bank.qs
     k = int(np.argmin(np.abs((qs - p.q_star) / scale).max(axis=1)))
-    ctrl = p.controller(g)
-    tau = np.abs(ctrl.static_torque(qs[k], np.zeros(robot.n)))
+    tau = np.abs(p.controller(g).static_torque(qs[k], np.zeros(robot.n)))
     assert p.limit is not None
     return GainError(
         f"no gains keep the torque within the limit |tau| <= {_vec(p.limit)} [N]/[N m] "
@@ -1341,14 +1253,8 @@ def _result(
     box = p.bank_box
     ctrl = p.controller(gains)
     rate, poles = decay_rate(ctrl)
-    limits = None if p.limit is None else np.array(p.limit)
     region = region_of_attraction(
-        ctrl,
-        box,
-        samples=region_samples,
-        seed=p.seed,
-        det_margin=p.det_margin,
-        torque_limits=limits,
+        ctrl, box, region_samples, p.seed, det_margin=p.det_margin, torque_limits=p.limit
     )
     nominal = nominal_run(ctrl, domain=box, region=region)
     if mix is not None:
@@ -1375,7 +1281,7 @@ def _result(
         evaluations=evaluations,
         wall_time=time.perf_counter() - t0,
         domain_search=search,
-        torque_limit=limits,
+        torque_limit=p.limit,
         peak_torque=np.asarray(region.peak_torque, dtype=float),
     )
 
@@ -1385,27 +1291,22 @@ class _Mix:
 
     .. math::
 
-        J = w_d \frac{\text{decay}}{\text{decay}_0} + w_r\\, \text{fraction}
-            - w_t \frac{\\max|\tau|}{\\max|\tau|_0},
+        J = w_d \\frac{\\text{decay}}{\\text{decay}_0} + w_r\\, \\text{fraction}
+            - w_t \\frac{\\max|\\tau|}{\\max|\\tau|_0},
 
-    the decay rate and the nominal run's peak torque normalised by their values at x0, the
-    region fraction as in ``objective="region"``; candidates that break a constraint or
-    whose nominal run fails are rejected."""
+    the decay rate and the nominal run's peak torque normalised by their values at x0
+    (``ref``), the region fraction as in ``objective="region"``; candidates that break a
+    constraint or whose nominal run fails are rejected."""
 
     def __init__(self, obj: _Objective, weights: Mapping[str, float], budget: int) -> None:
         self.obj, self.w, self.budget = obj, dict(weights), budget
         self.evaluations = 0
-        self.ref: tuple[float, float] | None = None
+        self.ref = (1.0, 1.0)  # (decay_0, max|tau|_0)
         self.q0: np.ndarray | None = None  # the nominal run's start, from x0's region
 
     def value(self, rate: float, fraction: float, peak: float) -> float:
-        assert self.ref is not None
-        rate0, peak0 = self.ref
-        return (
-            self.w.get("decay", 0.0) * rate / rate0
-            + self.w.get("region", 0.0) * fraction
-            - self.w.get("torque", 0.0) * peak / peak0
-        )
+        terms = (rate / self.ref[0], fraction, -peak / self.ref[1])
+        return sum(self.w.get(k, 0.0) * t for k, t in zip(_MIX_TERMS, terms, strict=True))
 
     def _terms(self, x: np.ndarray) -> tuple[float, float, float] | None:
         p = self.obj.p
@@ -1434,7 +1335,6 @@ class _Mix:
             self.q0 = p.q_star.copy()
         start = self._terms(x0)
         if start is None:  # the decay optimum's own nominal run failed: keep it
-            self.ref = (1.0, 1.0)
             return self.obj.gains(x0)
         self.ref = (start[0], start[2])
 
@@ -1442,12 +1342,4 @@ class _Mix:
             t = self._terms(np.asarray(x, dtype=float))
             return _INFEASIBLE if t is None else -self.value(*t)
 
-        res = _optimize.minimize(
-            f,
-            x0,
-            method="Nelder-Mead",
-            bounds=_bounds(len(x0)),
-            options={"maxfev": self.budget, "xatol": 1e-4, "fatol": 1e-6},
-        )
-        best = np.asarray(res.x) if float(res.fun) < -self.value(*start) else x0
-        return self.obj.gains(best)
+        return self.obj.gains(_polish(p, f, x0, -self.value(*start), self.budget, 1e-6)[0])
