@@ -156,11 +156,9 @@ class Equilibrium(Result):
 
 
 def _entry_content(e: Equilibrium) -> dict[str, object]:
-    """An entry's own ``to_dict`` entries (also the rows of :class:`EquilibriumTable`)."""
-    return {
-        **fields_of(e, "q_star", "kind", "word", "residual", "tolerance", "eigenvalues"),
-        "flat": list(e.flat),
-    }
+    """An entry's own ``to_dict`` entries (also the rows of :class:`EquilibriumTable`;
+    ``to_dict`` writes the tuples as lists)."""
+    return fields_of(e, "q_star", "kind", "word", "residual", "tolerance", "eigenvalues", "flat")
 
 
 def _eigen_text(lam: FloatArray) -> str:
@@ -277,8 +275,7 @@ class EquilibriumTable(Result):
 
     def _content(self) -> dict[str, object]:
         return {
-            "q_a": self.q_a,
-            "flat": list(self.flat),
+            **fields_of(self, "q_a", "flat"),
             "entries": [_entry_content(e) for e in self.entries],
             "box": {"lower": self.box[0], "upper": self.box[1]},
             **fields_of(self, "starts", "method", "seed", "tolerance", "hessian_tolerance"),
