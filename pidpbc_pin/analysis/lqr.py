@@ -115,7 +115,10 @@ def bryson_weights(
     parts = []
     n, m = robot.n, robot.m
     for name, val, size in (("q_max", q_max, n), ("v_max", v_max, n), ("tau_max", tau_max, m)):
-        arr = np.asarray(val, dtype=float)
+        try:
+            arr = np.asarray(val, dtype=float)
+        except (TypeError, ValueError, OverflowError):  # text, ragged lists: refused below
+            arr = np.full(size, np.nan)
         arr = np.full(size, arr) if arr.ndim == 0 else arr
         if arr.shape != (size,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
             raise ConfigurationError(
