@@ -86,45 +86,41 @@ class Linearization:
     description: str = ""
 
     def __post_init__(self) -> None:
-        invariant = () if self.invariant is None else ("invariant",)
-        for name in ("A", "B", "q_star", "tau_star", "x_star", *invariant):
-            try:
-                arr = np.array(getattr(self, name), dtype=float)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise ConfigurationError(
-                    f"Linearization.{name} must be an array of numbers, got "
-                    f"{getattr(self, name)!r:.60}"
-                ) from exc
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
         for name in ("state_names", "input_names"):
             val = getattr(self, name)
             if not isinstance(val, (tuple, list)) or not all(isinstance(x, str) for x in val):
                 raise ConfigurationError(
                     f"Linearization.{name} must be a tuple of str, got {val!r:.60}"
                 )
-        N, m, idx = len(self.state_names), len(self.input_names), self.invariant_states
-        if (self.invariant is None and idx) or not all(0 <= int(i) < N for i in idx):
-            raise ConfigurationError(
-                f"Linearization.invariant_states must be state indices in [0, {N}), one per "
-                f"row of invariant, got {idx!r:.60}"
-            )
-        want = {"A": (N, N), "B": (N, m), "x_star": (N,)}
-        if self.invariant is not None:
-            want["invariant"] = (len(idx), N)
-        got = {name: getattr(self, name).shape for name in want}
-        if N < 1 or got != want or self.q_star.ndim != 1 or self.tau_star.ndim != 1:
-            raise ConfigurationError(
-                f"Linearization with {N} state names and {m} input names needs the shapes "
-                f"{want} and vectors q_star, tau_star; got {got}, {self.q_star.shape}, "
-                f"{self.tau_star.shape}"
-            )
-        if not (np.all(np.isfinite(self.A)) and np.all(np.isfinite(self.B))):
-            raise ConfigurationError("Linearization.A and B must be finite")
         if not isinstance(self.description, str):
             raise ConfigurationError(
                 f"Linearization.description must be a str, got {self.description!r:.60}"
             )
+        N, m, idx = len(self.state_names), len(self.input_names), self.invariant_states
+        if N < 1 or (self.invariant is None and idx) or not all(0 <= int(i) < N for i in idx):
+            raise ConfigurationError(
+                f"Linearization needs state names and, for invariant_states, state indices in "
+                f"[0, {N}), one per row of invariant; got {N} names and {idx!r:.60}"
+            )
+        # the expected shape of each array (None: a vector of any size)
+        want = {"A": (N, N), "B": (N, m), "q_star": None, "tau_star": None, "x_star": (N,)}
+        if self.invariant is not None:
+            want["invariant"] = (len(idx), N)
+        for name, shape in want.items():
+            value = getattr(self, name)
+            try:
+                arr = np.array(value, dtype=float)
+            except (TypeError, ValueError, OverflowError):
+                arr = np.full((), np.nan)  # refused below
+            if (arr.ndim != 1 if shape is None else arr.shape != shape) or not np.all(
+                np.isfinite(arr)
+            ):
+                raise ConfigurationError(
+                    f"Linearization.{name} must be finite numbers of shape "
+                    f"{shape or '(k,)'} ({N} state names, {m} input names), got {value!r:.60}"
+                )
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
 
     @property
     def n_states(self) -> int:
@@ -207,10 +203,7 @@ def plant_derivatives(
     of the actuators and the joint springs; the springs' :math:`-M^{-1}\\mathrm{diag}(k)` is
     added to d qdd/dq.
     """
-    force = np.zeros(robot.n)
-    force[robot.s :] = tau
-    if robot.has_springs:
-        force = force - robot.spring_force(q)
+    force = np.concatenate([np.zeros(robot.s), tau]) - robot.spring_force(q)  # k = 0: none
     ddq_dq, ddq_dv, Minv = pin.computeABADerivatives(
         robot.model,
         robot.data,
@@ -221,9 +214,7 @@ def plant_derivatives(
     Minv = robot.permute_matrix(symmetrize_upper(Minv))
     dq = robot.permute_matrix(np.array(ddq_dq))
     dv = robot.permute_matrix(np.array(ddq_dv))
-    if robot.has_springs:
-        dq = dq - Minv * robot.spring_stiffness[None, :]
-    return dq, dv, Minv
+    return dq - Minv * robot.spring_stiffness[None, :], dv, Minv
 
 
 def state_names(robot: Robot, controller_states: Sequence[str] = ()) -> tuple[str, ...]:

@@ -73,13 +73,9 @@ _BLOWUP = ("diverged", "nan")
 def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
     """The outcome of a run of ``status`` ending ``error`` from q*, started ``start`` from
     it (both max-norms [rad]/[m])."""
-    if status == "success":
-        if error <= tolerance:
-            return "converged"
-        return "unsettled" if error <= start else "diverged"
-    if status in _BLOWUP:
-        return "diverged"
-    return "stopped"
+    if status != "success":
+        return "diverged" if status in _BLOWUP else "stopped"
+    return "converged" if error <= tolerance else "unsettled" if error <= start else "diverged"
 
 
 def _as_matrix(x: object, what: str, cols: int | None = None) -> np.ndarray:
@@ -154,6 +150,7 @@ class BasinMap(Result):
                 or not all(isinstance(x, str) for x in val)
             ):
                 raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {val!r:.60}")
+            object.__setattr__(self, name, tuple(val))
         bad = [x for x in self.outcome if x not in BASIN_OUTCOMES]
         if bad:
             raise ConfigurationError(
@@ -168,8 +165,6 @@ class BasinMap(Result):
         for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
             arr.setflags(write=False)
             object.__setattr__(self, key, arr)
-        object.__setattr__(self, "outcome", tuple(self.outcome))
-        object.__setattr__(self, "status", tuple(self.status))
 
     # ------------------------------------------------------------------ queries
     def __len__(self) -> int:
@@ -198,13 +193,10 @@ class BasinMap(Result):
     def grid(self, what: str = "outcome") -> np.ndarray:
         """``outcome`` (as indices into :data:`BASIN_OUTCOMES`) or ``error`` reshaped to
         :attr:`shape`; axis k runs over ``values[k]``."""
-        if what == "outcome":
-            data = np.array([BASIN_OUTCOMES.index(o) for o in self.outcome])
-        elif what == "error":
-            data = np.asarray(self.error)
-        else:
+        if what not in ("outcome", "error"):
             raise ConfigurationError(f"grid(what) takes 'outcome' or 'error', got {what!r}")
-        return data.reshape(self.shape)
+        codes = [BASIN_OUTCOMES.index(o) for o in self.outcome] if what == "outcome" else None
+        return np.asarray(self.error if codes is None else codes).reshape(self.shape)
 
     # ------------------------------------------------------------------ export
     def to_pandas(self) -> pd.DataFrame:
@@ -294,20 +286,17 @@ class BasinMap(Result):
 
 # ---------------------------------------------------------------------------- the grid
 def _axis_values(name: str, values: object) -> np.ndarray:
-    if isinstance(values, (str, bytes, Mapping)):
-        raise ConfigurationError(f"grid[{name!r}] must be a sequence of numbers, got {values!r}")
+    """One axis of a grid: a non-empty 1-D sequence of finite numbers (text, a dict or a
+    scalar fail NumPy's conversion or the shape)."""
     try:
         arr = np.array(values, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
+    except (TypeError, ValueError, OverflowError):
+        arr = np.full((), np.nan)  # refused below
+    if arr.ndim != 1 or arr.size < 1 or not np.all(np.isfinite(arr)):
         raise ConfigurationError(
-            f"grid[{name!r}] must be a sequence of numbers [rad]/[m], got {values!r:.80}"
-        ) from exc
-    if arr.ndim != 1 or arr.size < 1:
-        raise ConfigurationError(
-            f"grid[{name!r}] must be a 1-D sequence of numbers, got shape {arr.shape}"
+            f"grid[{name!r}] must be a sequence of numbers [rad]/[m] (1-D, not empty, no "
+            f"non-finite values), got {values!r:.80}"
         )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigurationError(f"grid[{name!r}] has non-finite values")
     return arr
 
 
