@@ -78,14 +78,16 @@ def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
     return "converged" if error <= tolerance else "unsettled" if error <= start else "diverged"
 
 
-def _as_matrix(x: object, what: str, cols: int | None = None) -> np.ndarray:
+def _as_array(x: object, what: str, *shape: int | None) -> np.ndarray:
+    """``x`` as a new float array of ``shape`` (``None``: any length on that axis)."""
     try:
         arr = np.array(x, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.80}") from exc
-    if arr.ndim != 2 or (cols is not None and arr.shape[1] != cols):
-        want = f"(N, {cols})" if cols is not None else "(N, n)"
-        raise ConfigurationError(f"{what} has shape {arr.shape}; expected {want}")
+    fit = tuple(j if k is None else k for k, j in zip(shape, arr.shape, strict=False))
+    if arr.ndim != len(shape) or arr.shape != fit:
+        want = ", ".join("N" if k is None else str(k) for k in shape) + "," * (len(shape) == 1)
+        raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({want})")
     return arr
 
 
@@ -137,11 +139,9 @@ class BasinMap(Result):
                 f"BasinMap.controller must be a str (BasinMap is made by pp.basin_map), got "
                 f"{self.controller!r:.60}"
             )
-        q0 = _as_matrix(self.q0, "BasinMap.q0")
+        q0 = _as_array(self.q0, "BasinMap.q0", None, None)
         N, n = q0.shape
-        v0 = _as_matrix(self.v0, "BasinMap.v0", n)
-        if v0.shape[0] != N:
-            raise ConfigurationError(f"BasinMap.v0 has {v0.shape[0]} rows; expected {N}")
+        v0 = _as_array(self.v0, "BasinMap.v0", N, n)
         for name in ("outcome", "status"):
             val = getattr(self, name)
             if (
@@ -156,12 +156,10 @@ class BasinMap(Result):
             raise ConfigurationError(
                 f"BasinMap.outcome has {bad[0]!r}; accepted: {', '.join(BASIN_OUTCOMES)}"
             )
-        err = np.array(_as_matrix([self.error], "BasinMap.error")[0])
-        qs = np.array(_as_matrix([self.q_star], "BasinMap.q_star", n)[0])
+        err = _as_array(self.error, "BasinMap.error", N)
+        qs = _as_array(self.q_star, "BasinMap.q_star", n)
         for name in ("t_final", "tolerance"):
             validation.positive(f"BasinMap.{name}", getattr(self, name))
-        if err.shape != (N,):
-            raise ConfigurationError(f"BasinMap.error has {err.size} entries; expected {N}")
         for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
             arr.setflags(write=False)
             object.__setattr__(self, key, arr)
@@ -338,7 +336,7 @@ def grid_states(
             f"grid must be a dict {{joint: values}} over one or two of {names} or an (N, "
             f"{robot.n}) array of configurations, got {grid!r:.80}"
         )
-    q0 = _as_matrix(grid, "grid", robot.n)
+    q0 = _as_array(grid, "grid", None, robot.n)
     if not 1 <= q0.shape[0] <= MAX_GRID_POINTS:
         raise ConfigurationError(
             f"grid has {q0.shape[0]} configurations; expected 1 to {MAX_GRID_POINTS}"

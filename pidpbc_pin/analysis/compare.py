@@ -47,7 +47,7 @@ from ..simulation import (
     Solver,
     Trajectory,
 )
-from ._types import DomainLike, GridLike, NoiseLike, fields_of
+from ._types import DomainLike, GridLike, NoiseLike
 from .basin import BasinMap, basin_map
 from .region import RegionEstimate, region_of_attraction
 
@@ -173,7 +173,7 @@ class Scenarios:
                 f"Scenarios.q0 must be configurations (k, n) or (n,), got {self.q0!r:.60}"
             ) from exc
         q0 = q0[None, :] if q0.ndim == 1 else q0
-        if q0.ndim != 2 or q0.shape[0] < 1 or q0.shape[1] < 1 or not np.all(np.isfinite(q0)):
+        if q0.ndim != 2 or q0.size == 0 or not np.all(np.isfinite(q0)):
             raise ConfigurationError(
                 f"Scenarios.q0 must be finite configurations (k, n) or (n,), got shape "
                 f"{np.shape(self.q0)}"
@@ -203,22 +203,17 @@ class Scenarios:
         # an int, a Generator (drawn from once, here) or a SeedSequence: stored as the int
         # it stands for, so that the scenarios (and a comparison's to_dict) replay exactly
         object.__setattr__(self, "seed", validation.seed(self.seed, "Scenarios.seed"))
-        jobs = self.n_jobs
-        if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs == 0:
-            raise ConfigurationError(
-                f"Scenarios.n_jobs must be a nonzero integer, got {jobs!r:.40}"
-            )
+        if validation.integer("Scenarios.n_jobs", self.n_jobs) == 0:
+            raise ConfigurationError("Scenarios.n_jobs must be a nonzero integer, got 0")
         if self.noise is not None:
             try:
                 std = np.array(self.noise, dtype=float).reshape(-1)
-            except (TypeError, ValueError, OverflowError) as exc:
-                raise ConfigurationError(
-                    f"Scenarios.noise must be a std or a pair (std_q, std_qdot), got "
-                    f"{self.noise!r:.60}"
-                ) from exc
+            except (TypeError, ValueError, OverflowError):
+                std = np.full(1, np.nan)  # refused below
             if std.size not in (1, 2) or not np.all(np.isfinite(std)) or np.any(std < 0):
                 raise ConfigurationError(
-                    f"Scenarios.noise must be one or two finite stds >= 0, got {self.noise!r:.60}"
+                    "Scenarios.noise must be one or two finite stds >= 0 (std_q, std_qdot), got "
+                    f"{self.noise!r:.60}"
                 )
         if self.plants is not None and (
             isinstance(self.plants, (str, bytes, Mapping)) or not isinstance(self.plants, Sequence)
@@ -254,41 +249,32 @@ def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
     """
     if not error:
         return []
+    name, xml = robot.name, robot.urdf_xml
+    if xml is None:
+        raise ConfigurationError(
+            f"robot {name!r} has no URDF text to scale: give Scenarios(plants=[...])"
+        )
+    bundled = name in MODELS and xml == urdf_path(name).read_text(encoding="utf-8")
+    springs = {j: (sp.stiffness, sp.rest) for j, sp in robot.springs.items()}
     out = []
-    name = getattr(robot, "name", None)
-    bundled = (
-        name
-        if isinstance(name, str)
-        and name in MODELS
-        and robot.urdf_xml is not None
-        and robot.urdf_xml == urdf_path(name).read_text(encoding="utf-8")
-        else None
-    )
     for factor in (1.0 - error, 1.0 + error):
-        label = f"model x{factor:g}"
-        if bundled is not None:
-            spec = MODELS[bundled]
+        if bundled:
             params = {
                 f.name: cast(float, f.default) * factor
-                for f in fields(spec.params_type)
+                for f in fields(MODELS[name].params_type)
                 if "mass" in f.name or ("length" in f.name and "half" not in f.name)
             }
-            out.append((label, load_model(bundled, **params)))
-            continue
-        if robot.urdf_xml is None:
-            raise ConfigurationError(
-                f"robot {name!r} has no URDF text to scale: give Scenarios(plants=[...])"
+            plant = load_model(name, **params)
+        else:
+            plant = Robot.from_urdf(
+                _scale_xml(xml, factor),
+                actuated=list(robot.actuated_joints),
+                gravity=robot.gravity,
+                springs=springs or None,
+                package_dirs=list(robot.package_dirs),
+                name=name,
             )
-        springs = {j: (sp.stiffness, sp.rest) for j, sp in robot.springs.items()}
-        plant = Robot.from_urdf(
-            _scale_xml(robot.urdf_xml, factor),
-            actuated=list(robot.actuated_joints),
-            gravity=robot.gravity,
-            springs=springs or None,
-            package_dirs=list(robot.package_dirs),
-            name=name,
-        )
-        out.append((label, plant))
+        out.append((f"model x{factor:g}", plant))
     return out
 
 
@@ -348,6 +334,14 @@ _COLUMNS = (
 )
 
 
+def _entries(row: ComparisonRow) -> dict[str, object]:
+    """A row's fields but its label, by name (``overshoot`` as ``overshoot_pct``)."""
+    return {
+        ("overshoot_pct" if f.name == "overshoot" else f.name): getattr(row, f.name)
+        for f in fields(row)[1:]
+    }
+
+
 @dataclass(frozen=True, repr=False, eq=False)
 class Comparison(Result):
     """Result of :func:`compare`: one :class:`ComparisonRow` per controller.
@@ -400,27 +394,19 @@ class Comparison(Result):
     def _cell(self, row: ComparisonRow, attr: str, fmt: str) -> str:
         if attr == "nominal":
             return f"{row.nominal_converged}/{row.nominal_runs}"
-        val = float(np.max(row.peak_torque)) if attr == "peak" else getattr(row, attr)
-        return (
-            "-" if val is None or (isinstance(val, float) and math.isnan(val)) else fmt.format(val)
-        )
+        val = float(np.max(row.peak_torque)) if attr == "peak" else float(getattr(row, attr))
+        return "-" if math.isnan(val) else fmt.format(val)
 
     def to_pandas(self) -> pd.DataFrame:
         """A ``pandas.DataFrame``, one row per controller (index ``controller``)."""
-        recs = [
-            {
-                "controller": r.label,
-                "settling_time": r.settling_time,
-                "overshoot_pct": r.overshoot,
-                **{f"peak_tau[{j}]": float(v) for j, v in enumerate(r.peak_torque)},
-                "final_error": r.final_error,
-                "nominal_converged": f"{r.nominal_converged}/{r.nominal_runs}",
-                **fields_of(r, "region_fraction", "basin_fraction", "robust_success"),
-                **fields_of(r, "robust_runs", "t_final", "decay_rate"),
-                **{f"robust[{k}]": v for k, v in r.robust_by_kind.items()},
-            }
-            for r in self.rows
-        ]
+        recs = []
+        for r in self.rows:
+            rec = {"controller": r.label, **_entries(r)}
+            rec["nominal_converged"] = f"{r.nominal_converged}/{r.nominal_runs}"
+            for key in ("peak_torque", "nominal_runs", "robust_by_kind", "notes"):
+                del rec[key]
+            rec.update({f"peak_tau[{j}]": float(v) for j, v in enumerate(r.peak_torque)})
+            recs.append(rec | {f"robust[{k}]": v for k, v in r.robust_by_kind.items()})
         return pd.DataFrame(recs).set_index("controller")
 
     # ------------------------------------------------------------------ Result hooks
@@ -430,16 +416,7 @@ class Comparison(Result):
 
     def _content(self) -> dict[str, object]:
         """One entry per controller, under its label."""
-        return {
-            r.label: {
-                "settling_time": r.settling_time,
-                "overshoot_pct": r.overshoot,
-                **fields_of(r, "peak_torque", "final_error", "nominal_converged", "nominal_runs"),
-                **fields_of(r, "region_fraction", "basin_fraction", "robust_success"),
-                **fields_of(r, "robust_by_kind", "robust_runs", "t_final", "decay_rate", "notes"),
-            }
-            for r in self.rows
-        }
+        return {r.label: _entries(r) for r in self.rows}
 
     def _table(self) -> Table:
         head = ("controller", *(c[0] for c in _COLUMNS))
@@ -449,13 +426,12 @@ class Comparison(Result):
     def _footer(self) -> list[str]:
         sc = self.scenarios
         kinds = ", ".join(sorted({k for r in self.rows for k in r.robust_by_kind}))
-        if sc.horizon == "fixed":
-            span = f"{sc.t_final:g} s (fixed)"
-        else:
-            span = (
-                f"each controller's horizon (c / decay rate, at least {sc.t_final:g} s, "
-                f"at most {sc.max_t_final:g} s)"
-            )
+        span = (
+            f"{sc.t_final:g} s (fixed)"
+            if sc.horizon == "fixed"
+            else f"each controller's horizon (c / decay rate, at least {sc.t_final:g} s, "
+            f"at most {sc.max_t_final:g} s)"
+        )
         lines = [
             f"nominal: {sc.q0.shape[0]} start(s) from rest, {span}, converged "
             f"within {sc.tolerance:g}; robust: {kinds or 'none'}, converged within "
@@ -573,15 +549,13 @@ def _perturbations(
     """(kind, label, simulate keywords) of each robustness run per nominal start."""
     if sc.plants is not None:
         plants = [(str(i), plant) for i, plant in enumerate(sc.plants)]
-    elif isinstance(robot, Robot):
-        plants = mismatched_plants(robot, sc.mass_length)
-    elif sc.mass_length:
+    elif sc.mass_length and not isinstance(robot, Robot):
         raise ConfigurationError(
             f"the robustness sweep scales the model of a pidpbc_pin.Robot; the controllers' "
             f"robot is a {type(robot).__name__}: give Scenarios(plants=[...]) or mass_length=0"
         )
     else:
-        plants = []
+        plants = mismatched_plants(robot, sc.mass_length) if isinstance(robot, Robot) else []
     out: list[tuple[str, str, _Options]] = [
         ("model", f"plant {label}", {"plant": plant}) for label, plant in plants
     ]
@@ -621,15 +595,11 @@ def _robust(
 
 
 def _labels(controllers: Sequence[Controller], labels: object) -> list[str]:
-    if labels is None:
-        out = []
-        for c in controllers:
-            base = type(c).__name__
-            k, name = 2, base
-            while name in out:
-                name, k = f"{base} {k}", k + 1
-            out.append(name)
-        return out
+    if labels is None:  # class names (without spaces), numbered from the second on
+        names = [type(c).__name__ for c in controllers]
+        return [
+            f"{x} {names[:i].count(x) + 1}" if x in names[:i] else x for i, x in enumerate(names)
+        ]
     if (
         isinstance(labels, str)
         or not isinstance(labels, Sequence)
@@ -703,7 +673,6 @@ def compare(
         raise ConfigurationError(
             f"controllers must be a non-empty list of controllers, got {controllers!r:.60}"
         )
-    names = None
     for i, c in enumerate(controllers):
         robot = getattr(c, "robot", None)
         if robot is None or not hasattr(c, "q_star") or not hasattr(robot, "coordinate_names"):
@@ -711,13 +680,12 @@ def compare(
                 f"controllers[{i}] must be a controller with .robot and .q_star, got "
                 f"{type(c).__name__}"
             )
-        if names is not None and tuple(robot.coordinate_names) != names:
+        names = tuple(controllers[0].robot.coordinate_names)  # checked at i = 0
+        if tuple(robot.coordinate_names) != names:
             raise ConfigurationError(
                 f"controllers[{i}] has coordinates {robot.coordinate_names}; the first has "
                 f"{names}: compare controllers of one robot"
             )
-        names = tuple(robot.coordinate_names)
-    assert names is not None  # controllers is not empty
     if scenarios.q0.shape[1] != len(names):
         raise ConfigurationError(
             f"Scenarios.q0 has {scenarios.q0.shape[1]} coordinates; the robot has "
@@ -741,8 +709,7 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
         _progress.advance()
     limit = None
     if sc.saturation is not None:
-        peaks = np.array([n.peak_torque for n in nominals], dtype=float)
-        limit = sc.saturation * np.nanmin(peaks, axis=0)
+        limit = sc.saturation * np.nanmin([n.peak_torque for n in nominals], axis=0)
         limit = np.where(np.isfinite(limit) & (limit > 0), limit, np.inf)
     perts = _perturbations(controllers[0].robot, sc, limit)
     rows: list[ComparisonRow] = []
@@ -772,8 +739,8 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
         _progress.advance()
         outcomes[label] = tuple(ok)
         fraction = float(regions[label].fraction) if label in regions else math.nan
-        _log.info("compare: %s done (region %.3g, robust runs %d)", label, fraction, len(ok))
         kind_of, ok_of = np.array(kinds), np.array(ok, dtype=bool)
+        _log.info("compare: %s done (region %.3g, robust runs %d)", label, fraction, len(ok))
         row = replace(
             nominal,
             region_fraction=fraction,

@@ -268,23 +268,21 @@ def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
     m = robot.m
     if torque_limits is None:
         return None
-    what = (
-        f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: none), "
-        f"got {torque_limits!r:.60}"
-    )
     if isinstance(torque_limits, str) and torque_limits == "urdf":
         eff = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
         lim = np.where(np.isfinite(eff) & (eff > 0), eff, np.inf)
     else:
-        if isinstance(torque_limits, (str, bool, np.bool_, bytes)):
-            raise ConfigurationError(what)
         try:
             arr = np.asarray(torque_limits, dtype=float)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ConfigurationError(what) from exc
-        lim = np.full(m, float(arr)) if arr.ndim == 0 else arr.copy()
-        if lim.shape != (m,) or not np.all(lim > 0):  # NaN fails too
-            raise ConfigurationError(what)
+            lim = np.full(m, arr) if arr.ndim == 0 else arr.copy()
+        except (TypeError, ValueError, OverflowError):
+            lim = np.zeros(0)  # refused below
+        text = isinstance(torque_limits, (str, bool, np.bool_, bytes))
+        if text or lim.shape != (m,) or not np.all(lim > 0):  # NaN fails too
+            raise ConfigurationError(
+                f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: "
+                f"none), got {torque_limits!r:.60}"
+            )
     if not np.any(np.isfinite(lim)):
         return None
     lim.setflags(write=False)
@@ -389,10 +387,8 @@ class RegionEstimate(Result):
                 f"contains(q, v) needs q and v of shape ({n},) (coordinates "
                 f"{self.coordinate_names}); got {q.shape} and {v.shape}"
             )
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or self.empty:
-            return False
-        lo, hi = self.domain
-        if np.any(q < lo) or np.any(q > hi):
+        lo, hi = self.domain  # a NaN q is outside too
+        if self.empty or not (np.all(np.isfinite(v)) and np.all((lo <= q) & (q <= hi))):
             return False
         assert self._member is not None  # checked in __post_init__
         return bool(self._member(q, v))
@@ -763,9 +759,6 @@ def _quadratic_region(
                 level, binding, where = V(e), "dV/dt", e
                 detail = f"dV/dt = {rate(e):.3g} >= 0 of the nonlinear closed loop at this state"
 
-    def member(q: np.ndarray, v: np.ndarray) -> bool:
-        return ctrl.lyapunov(q, v) <= level
-
     def draw(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
         e = np.sqrt(level) * np.linalg.solve(L.T, _ball(g, 1, 2 * n)[0])
         return q_star + e[:n], e[n:]
@@ -793,7 +786,7 @@ def _quadratic_region(
         coordinate_names=robot.coordinate_names,
         robot_name=robot.name,
         torque_limit=None if limit is None else np.array(limit),
-        _member=member,
+        _member=lambda q, v: ctrl.lyapunov(q, v) <= level,
         _draw=draw,
     )
 
@@ -877,10 +870,7 @@ def region_of_attraction(
     """
     samples = validation.samples(samples)
     seed = validation.seed(seed)
-    if isinstance(det_margin, bool) or not (
-        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
-    ):
-        raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
+    det_margin = validation.tolerance(det_margin, "det_margin", DET_MARGIN)
     robot = getattr(ctrl, "robot", None)
     if robot is None:
         raise ConfigurationError(
@@ -900,7 +890,7 @@ def region_of_attraction(
                 "the filtered derivative of eq. (17) [appdif] the filter state z2 enters the "
                 "loop and H_d is no longer its Lyapunov function"
             )
-        return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine), limit)
+        return _pidpbc_region(ctrl, box, samples, seed, det_margin, bool(refine), limit)
     if isinstance(ctrl, QuadraticLyapunov):
         return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
     raise ConfigurationError(
