@@ -143,14 +143,10 @@ class BasinMap(Result):
         N, n = q0.shape
         v0 = _as_array(self.v0, "BasinMap.v0", N, n)
         for name in ("outcome", "status"):
-            val = getattr(self, name)
-            if (
-                not isinstance(val, (tuple, list))
-                or len(val) != N
-                or not all(isinstance(x, str) for x in val)
-            ):
-                raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {val!r:.60}")
-            object.__setattr__(self, name, tuple(val))
+            v = getattr(self, name)
+            if not isinstance(v, (tuple, list)) or sum(isinstance(x, str) for x in v) != N:
+                raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {v!r:.60}")
+            object.__setattr__(self, name, tuple(v))
         bad = [x for x in self.outcome if x not in BASIN_OUTCOMES]
         if bad:
             raise ConfigurationError(
@@ -234,12 +230,11 @@ class BasinMap(Result):
         sym = np.vectorize(lambda k: _SYMBOL[BASIN_OUTCOMES[k]])(self.grid())
         if len(self.axes) == 1:
             return [f"  {self.axes[0]}: " + "".join(sym)]
-        rows = [
+        return [
             f"  rows {self.axes[1]} (top: {self.values[1][-1]:.3g}), columns "
-            f"{self.axes[0]} ({self.values[0][0]:.3g} .. {self.values[0][-1]:.3g}):"
+            f"{self.axes[0]} ({self.values[0][0]:.3g} .. {self.values[0][-1]:.3g}):",
+            *("    " + "".join(col) for col in sym.T[::-1]),
         ]
-        rows += ["    " + "".join(sym[:, j]) for j in range(self.shape[1] - 1, -1, -1)]
-        return rows
 
     def _title(self) -> str:
         return f"Basin map of {self.controller}"
@@ -404,7 +399,6 @@ def basin_map(
     v0 = None if v0 is None else np.array(robot.check_vector(v0, "v0"))
     if not given(kwargs, "n_out"):
         kwargs = set_field(kwargs, "n_out", 51)
-    progress = validation.flag("progress", progress)
     runs = simulate_many(
         ctrl,
         q0,

@@ -32,7 +32,7 @@ import numpy as np
 
 from .. import _progress, validation
 from .._lazy import LazyModule
-from ..batch import simulate_many
+from ..batch import BatchResult, simulate_many
 from ..errors import ConfigurationError, PidPbcError
 from ..models import MODELS, load_model, urdf_path
 from ..protocols import RobotLike, TrajectoryLike
@@ -506,28 +506,33 @@ def horizon(
     return out, decay, f"decay rate {decay:.3g} 1/s, c = {c:.3g}: {how}, {out:.3g} s"
 
 
-def _converged(traj: Trajectory | None, tolerance: float) -> bool:
-    """``traj.is_converged`` with ``tolerance`` on |q - q*| and 10/s times it on |qdot|."""
-    if traj is None:
-        return False
-    return bool(traj.is_converged(q_tol=tolerance, v_tol=_V_PER_Q * tolerance))
+def _batch(
+    ctrl: Controller,
+    sc: Scenarios,
+    q0s: np.ndarray,
+    t_final: float,
+    n_out: int,
+    tol: float,
+    **kw: Any,
+) -> tuple[BatchResult, list[Trajectory | None], list[bool]]:
+    """``simulate_many`` keeping the trajectories, and whether each run converged
+    (``Trajectory.is_converged`` with ``tol`` on |q - q*| and 10/s times it on |qdot|)."""
+    solver = Solver(n_out=n_out)
+    runs = simulate_many(
+        ctrl, q0s, t_final=t_final, solver=solver, n_jobs=sc.n_jobs, keep_trajectories=True, **kw
+    )
+    trajs = list(runs.trajectories or ())
+    ok = [t is not None and bool(t.is_converged(q_tol=tol, v_tol=_V_PER_Q * tol)) for t in trajs]
+    return runs, trajs, ok
 
 
 def _nominal(label: str, ctrl: Controller, sc: Scenarios, t_final: float) -> ComparisonRow:
     """The row of ``ctrl`` with its nominal-run columns filled."""
-    runs = simulate_many(
-        ctrl,
-        sc.q0,
-        t_final=t_final,
-        solver=Solver(n_out=1001),
-        keep_trajectories=True,
-        n_jobs=sc.n_jobs,
-    )
-    assert runs.trajectories is not None  # keep_trajectories=True
-    good = np.array([_converged(t, sc.tolerance) for t in runs.trajectories], dtype=bool)
+    runs, every, ok = _batch(ctrl, sc, sc.q0, t_final, 1001, sc.tolerance)
+    good = np.array(ok, dtype=bool)
     err = np.abs(runs.final_error).max(axis=1)
     q_star = np.asarray(ctrl.q_star, dtype=float)
-    trajs = [t for t, g in zip(runs.trajectories, good, strict=True) if g and t is not None]
+    trajs = [t for t, g in zip(every, good, strict=True) if g and t is not None]
     # without a converged run no transient is measured: only the final error says what
     # happened (NaN when every run raised, inf when some converged and others raised)
     some, nan = bool(good.any()), math.nan
@@ -580,17 +585,8 @@ def _robust(
         {**kw, "seed": int(s.generate_state(1)[0])} if "feedback" in kw else dict(kw)
         for (*_, kw), s in zip(runs_of, seeds, strict=True)
     ]
-    runs = simulate_many(
-        ctrl,
-        sc.q0[[i for i, *_ in runs_of]],
-        options=options,
-        t_final=t_final,
-        solver=Solver(n_out=101),
-        n_jobs=sc.n_jobs,
-        keep_trajectories=True,
-    )
-    assert runs.trajectories is not None  # keep_trajectories=True
-    ok = [_converged(t, sc.robust_tolerance) for t in runs.trajectories]
+    q0s = sc.q0[[i for i, *_ in runs_of]]
+    *_, ok = _batch(ctrl, sc, q0s, t_final, 101, sc.robust_tolerance, options=options)
     return [r[1] for r in runs_of], [f"q0[{i}], {label}" for i, _, label, _ in runs_of], ok
 
 

@@ -594,7 +594,7 @@ def _pidpbc_region(
     md_r = bank.inertia_ratio(g, KD)
     Vd = bank.potential(g, KI)
     level, binding, where, what = _pidpbc_bound(
-        ctrl, lev, box, refine, qs, Vd, det_r, md_r, qb, faces, outer.potential(g, KI)
+        lev, refine, qs, Vd, det_r, md_r, qb, faces, outer.potential(g, KI)
     )
     good = (det_r > det_margin) & (md_r > MD_TOLERANCE)
     state: np.ndarray | None = None
@@ -603,8 +603,7 @@ def _pidpbc_region(
     tb = _TorqueBank(robot, bank, ws, ctrl.cancel_potential, ctrl.q_star)
     c, beta, gamma = tb.coefficients(g, ctrl.KP, KI, KD)
     kinetic = 0.5 * np.einsum("ki,kij,kj->k", ws, bank.desired_inertia(g, KD), ws)
-    ok = good & (kinetic > 0)
-    rays = Rays(qs, ws, np.where(ok, Vd, np.inf), kinetic, c, beta, gamma)
+    rays = Rays(qs, ws, np.where(good & (kinetic > 0), Vd, np.inf), kinetic, c, beta, gamma)
     if limit is not None and binding != "equilibrium":
         hit = rays.binding(
             robot, limit, level, ctrl.lyapunov, ctrl.static_torque, box if refine else None
@@ -644,9 +643,7 @@ def _pidpbc_region(
 
 
 def _pidpbc_bound(
-    ctrl: PIDPBC,
     lev: _PidpbcLevel,
-    box: Box,
     refine: bool,
     qs: np.ndarray,
     Vd: np.ndarray,
@@ -660,7 +657,8 @@ def _pidpbc_bound(
     detail): the lowest of the interior sample where A5 or A7 fails (V_d ``Vd``, ratios
     ``det_r``, ``md_r`` at ``qs``) and the lowest boundary samples (``qb`` on ``faces``, V_d
     ``Vb``), each refined with ``refine``; V_d(q*) itself when A7 fails at q*."""
-    V, det_margin = ctrl.desired_potential, lev.det_margin
+    ctrl, box, det_margin = lev.ctrl, lev.box, lev.det_margin
+    V = ctrl.desired_potential
     candidates: list[tuple[float, str, np.ndarray, str]] = []
     for name, bad, what in (
         ("A5", det_r <= det_margin, f"det K(q_u)/det K(q_u*) falls to {det_margin:g}"),
@@ -747,11 +745,9 @@ def _quadratic_region(
                 k = int(np.flatnonzero(hit)[np.argmin(Vs[hit])])
                 level, binding, where = float(Vs[k]), "torque", E[k]
                 detail = f"|tau| reaches {over[k]:.3g} times its limit at this state"
-        rates = np.array([rate(e) for e in E])
-        bad = (rates >= 0.0) & (Vs > 0.0)
+        bad = (np.array([rate(e) for e in E]) >= 0.0) & (Vs > 0.0)
         if np.any(bad):
-            k = int(np.flatnonzero(bad)[np.argmin(Vs[bad])])
-            e = E[k]
+            e = E[np.flatnonzero(bad)[np.argmin(Vs[bad])]]
             if refine:  # the state of smallest V where dV/dt >= 0, from e (SLSQP)
                 x = minimise(V, e, "SLSQP", constraint=rate)
                 e = x if x is not None and rate(x) >= 0.0 and V(x) > 0.0 else e
@@ -871,29 +867,23 @@ def region_of_attraction(
     samples = validation.samples(samples)
     seed = validation.seed(seed)
     det_margin = validation.tolerance(det_margin, "det_margin", DET_MARGIN)
-    robot = getattr(ctrl, "robot", None)
-    if robot is None:
+    if not isinstance(ctrl, (IDAPBC, PIDPBC, QuadraticLyapunov)):
         raise ConfigurationError(
-            f"region_of_attraction needs a pidpbc_pin controller (PIDPBC or LQR), got "
-            f"{type(ctrl).__name__}"
+            f"region_of_attraction needs a pidpbc_pin controller with a Lyapunov function, a "
+            f"PIDPBC or LQR (H_d, x^T P x) or an IDAPBC (its H_d), got {type(ctrl).__name__}"
         )
-    q_star = np.asarray(ctrl.q_star, dtype=float)
+    if isinstance(ctrl, PIDPBC) and ctrl.derivative != "exact":
+        raise ConfigurationError(
+            "region_of_attraction needs the exact derivative (derivative='exact'): with "
+            "the filtered derivative of eq. (17) [appdif] the filter state z2 enters the "
+            "loop and H_d is no longer its Lyapunov function"
+        )
+    robot, q_star = ctrl.robot, np.asarray(ctrl.q_star, dtype=float)
     box = validation.domain(robot, domain, centre=q_star)
     validation.require_inside(robot, q_star, box, "the equilibrium q*")
     limit = torque_limit(robot, torque_limits)
     if isinstance(ctrl, IDAPBC):  # its H_d: pidpbc_pin.analysis.region_ida
         return RegionEstimate(**ida_region(ctrl, box, samples, seed, bool(refine), limit))
     if isinstance(ctrl, PIDPBC):
-        if ctrl.derivative != "exact":
-            raise ConfigurationError(
-                "region_of_attraction needs the exact derivative (derivative='exact'): with "
-                "the filtered derivative of eq. (17) [appdif] the filter state z2 enters the "
-                "loop and H_d is no longer its Lyapunov function"
-            )
         return _pidpbc_region(ctrl, box, samples, seed, det_margin, bool(refine), limit)
-    if isinstance(ctrl, QuadraticLyapunov):
-        return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
-    raise ConfigurationError(
-        f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "
-        "it takes a PIDPBC (H_d), an IDAPBC (its H_d) or an LQR (x^T P x)"
-    )
+    return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
