@@ -112,9 +112,8 @@ class Linearization:
                 arr = np.array(value, dtype=float)
             except (TypeError, ValueError, OverflowError):
                 arr = np.full((), np.nan)  # refused below
-            if (arr.ndim != 1 if shape is None else arr.shape != shape) or not np.all(
-                np.isfinite(arr)
-            ):
+            fits = arr.ndim == 1 if shape is None else arr.shape == shape
+            if not (fits and np.all(np.isfinite(arr))):
                 raise ConfigurationError(
                     f"Linearization.{name} must be finite numbers of shape "
                     f"{shape or '(k,)'} ({N} state names, {m} input names), got {value!r:.60}"
@@ -149,10 +148,9 @@ class Linearization:
         z = np.array(self.invariant_states, dtype=int)
         r = np.array([i for i in range(self.n_states) if i not in set(self.invariant_states)])
         Lr = np.linalg.solve(L[:, z], L[:, r])
-        A = self.A[np.ix_(r, r)] - self.A[np.ix_(r, z)] @ Lr
         return replace(
             self,
-            A=A,
+            A=self.A[np.ix_(r, r)] - self.A[np.ix_(r, z)] @ Lr,
             B=self.B[r],
             state_names=tuple(self.state_names[i] for i in r),
             x_star=self.x_star[r],

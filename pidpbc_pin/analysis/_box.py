@@ -88,9 +88,8 @@ def first_crossing(
             disc = beta**2 - 4.0 * gamma * d
             sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
             for root in ((-beta - sq) / (2.0 * gamma), (-beta + sq) / (2.0 * gamma)):
-                r = np.where(lin, r_lin, root)
-                r = np.where(np.isfinite(r) & (r >= 0.0), r, np.inf)
-                best = np.minimum(best, r)
+                r = np.where(lin, r_lin, root)  # NaN and -inf fail r >= 0
+                best = np.minimum(best, np.where(r >= 0.0, r, np.inf))
     best = np.where(np.abs(c) >= limit, 0.0, best)
     return best.min(axis=1)
 

@@ -90,21 +90,15 @@ _V_PER_Q = CONVERGENCE_V_TOL / CONVERGENCE_Q_TOL
 
 
 def _number(
-    name: str,
-    value: object,
-    *,
-    low: float = 0.0,
-    high: float = math.inf,
-    open_low: bool = True,
-    unit: str = "",
-) -> float:
+    name: str, value: object, *, high: float = math.inf, open_low: bool = True, unit: str = ""
+) -> None:
+    """Refuse ``Scenarios.<name>`` unless a number in (0, high), [0, high) if not ``open_low``."""
     val = validation.real(f"Scenarios.{name}", value, f"a number {unit}")
-    if not ((val > low if open_low else val >= low) and val < high and math.isfinite(val)):
+    if not ((val > 0 if open_low else val >= 0) and val < high and math.isfinite(val)):
         bracket = "(" if open_low else "["
         raise ConfigurationError(
-            f"Scenarios.{name} must be in {bracket}{low:g}, {high:g}) {unit}, got {value!r}"
+            f"Scenarios.{name} must be in {bracket}0, {high:g}) {unit}, got {value!r}"
         )
-    return val
 
 
 @dataclass(frozen=True)
@@ -255,7 +249,6 @@ def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
             f"robot {name!r} has no URDF text to scale: give Scenarios(plants=[...])"
         )
     bundled = name in MODELS and xml == urdf_path(name).read_text(encoding="utf-8")
-    springs = {j: (sp.stiffness, sp.rest) for j, sp in robot.springs.items()}
     out = []
     for factor in (1.0 - error, 1.0 + error):
         if bundled:
@@ -270,7 +263,7 @@ def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
                 _scale_xml(xml, factor),
                 actuated=list(robot.actuated_joints),
                 gravity=robot.gravity,
-                springs=springs or None,
+                springs={j: (sp.stiffness, sp.rest) for j, sp in robot.springs.items()} or None,
                 package_dirs=list(robot.package_dirs),
                 name=name,
             )
@@ -599,9 +592,8 @@ def _labels(controllers: Sequence[Controller], labels: object) -> list[str]:
     if (
         isinstance(labels, str)
         or not isinstance(labels, Sequence)
-        or len(labels) != len(controllers)
         or not all(isinstance(x, str) for x in labels)
-        or len(set(labels)) != len(labels)
+        or not len(set(labels)) == len(labels) == len(controllers)
     ):
         raise ConfigurationError(
             f"labels must be {len(controllers)} distinct strings, one per controller, got "

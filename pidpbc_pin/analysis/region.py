@@ -213,8 +213,7 @@ class _TorqueBank:
     def __init__(
         self, robot: Robot, bank: _Bank, ws: np.ndarray, cancel: bool, q_star: np.ndarray
     ) -> None:
-        s, m, n = robot.s, robot.m, robot.n
-        N = len(bank.qs)
+        (N, n), s, m = bank.qs.shape, robot.s, robot.m
         self.bank, self.ws, self.cancel = bank, ws, cancel
         eye = np.eye(m)
         # the law's parameters at (k_a, k_u, K_D) = (1, 1, I) and (0, -1, I): S = a and b
@@ -490,8 +489,7 @@ def _segment_potential(
     point).
     """
     robot, g = ctrl.robot, ctrl.gains
-    s, n, m = robot.s, robot.n, robot.m
-    N = len(qs)
+    (N, n), s, m = qs.shape, robot.s, robot.m
     q_star = np.asarray(ctrl.q_star, dtype=float)
     dq = qs - q_star  # (N, n)
     nodes, weights = np.polynomial.legendre.leggauss(4)
@@ -532,9 +530,7 @@ class _PidpbcLevel(Level):
         """(q, v) in the certified set at every row (v = 0 by default), (N,) bools: H_d <=
         level, and the segment q* -> q (at :data:`SEGMENT_POINTS` points) where V_d <=
         level and A5, A7 hold (see RegionEstimate.contains)."""
-        if len(qs) == 0:
-            return np.zeros(0, dtype=bool)
-        vs = np.zeros_like(qs) if vs is None else vs
+        vs = np.zeros_like(qs) if vs is None else vs  # (none at all: (0,) bools)
         points, Vd = _segment_potential(self.ctrl, qs)
         H = np.array([self.ctrl.lyapunov(q, v) for q, v in zip(qs, vs, strict=True)])
         own = self.good(qs) & (H <= self.level)
