@@ -249,8 +249,8 @@ class Level:
         ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there;
         None when there is no room."""
         q_star, target = self.ctrl.q_star, g.uniform(*self.box)
-        ok = self.segment_ok(target)
-        prefix = int(np.argmin(ok)) if not ok.all() else len(ok)
+        # the points before the first one outside (all of them when none is)
+        prefix = int(np.argmin(np.append(self.segment_ok(target), False)))
         if prefix == 0:
             return None
         q = q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - q_star)
