@@ -310,12 +310,10 @@ def grid_states(
             raise ConfigurationError(
                 f"grid must name one or two coordinates, got {len(grid)}: {list(grid)!r:.80}"
             )
-        axes, values = [], []
-        for key, vals in grid.items():
+        for key in grid:
             if not isinstance(key, str) or key not in names:
                 raise ActuationError(f"grid names unknown coordinate {key!r:.40}", names)
-            axes.append(key)
-            values.append(_axis_values(key, vals))
+        axes, values = tuple(grid), tuple(_axis_values(k, v) for k, v in grid.items())
         count = math.prod(len(v) for v in values)
         if count > MAX_GRID_POINTS:
             raise ConfigurationError(
@@ -325,7 +323,7 @@ def grid_states(
         q0 = np.tile(q_star, (count, 1))
         for key, m in zip(axes, mesh, strict=True):
             q0[:, names.index(key)] = m.reshape(-1)
-        return q0, tuple(axes), tuple(values)
+        return q0, axes, values
     if isinstance(grid, (str, bytes)) or grid is None or np.isscalar(grid):
         raise ConfigurationError(
             f"grid must be a dict {{joint: values}} over one or two of {names} or an (N, "
