@@ -88,9 +88,8 @@ def first_crossing(
             disc = beta**2 - 4.0 * gamma * d
             sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
             for root in ((-beta - sq) / (2.0 * gamma), (-beta + sq) / (2.0 * gamma)):
-                r = np.where(lin, r_lin, root)
-                r = np.where(np.isfinite(r) & (r >= 0.0), r, np.inf)
-                best = np.minimum(best, r)
+                r = np.where(lin, r_lin, root)  # NaN and -inf fail r >= 0
+                best = np.minimum(best, np.where(r >= 0.0, r, np.inf))
     best = np.where(np.abs(c) >= limit, 0.0, best)
     return best.min(axis=1)
 
@@ -250,8 +249,8 @@ class Level:
         ray leaves the region, and a velocity in the kinetic-energy ellipsoid left there;
         None when there is no room."""
         q_star, target = self.ctrl.q_star, g.uniform(*self.box)
-        ok = self.segment_ok(target)
-        prefix = int(np.argmin(ok)) if not ok.all() else len(ok)
+        # the points before the first one outside (all of them when none is)
+        prefix = int(np.argmin(np.append(self.segment_ok(target), False)))
         if prefix == 0:
             return None
         q = q_star + g.uniform(0.0, prefix / SEGMENT_POINTS) * (target - q_star)

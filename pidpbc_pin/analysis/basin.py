@@ -73,23 +73,21 @@ _BLOWUP = ("diverged", "nan")
 def _outcome(status: str, error: float, tolerance: float, start: float) -> str:
     """The outcome of a run of ``status`` ending ``error`` from q*, started ``start`` from
     it (both max-norms [rad]/[m])."""
-    if status == "success":
-        if error <= tolerance:
-            return "converged"
-        return "unsettled" if error <= start else "diverged"
-    if status in _BLOWUP:
-        return "diverged"
-    return "stopped"
+    if status != "success":
+        return "diverged" if status in _BLOWUP else "stopped"
+    return "converged" if error <= tolerance else "unsettled" if error <= start else "diverged"
 
 
-def _as_matrix(x: object, what: str, cols: int | None = None) -> np.ndarray:
+def _as_array(x: object, what: str, *shape: int | None) -> np.ndarray:
+    """``x`` as a new float array of ``shape`` (``None``: any length on that axis)."""
     try:
         arr = np.array(x, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.80}") from exc
-    if arr.ndim != 2 or (cols is not None and arr.shape[1] != cols):
-        want = f"(N, {cols})" if cols is not None else "(N, n)"
-        raise ConfigurationError(f"{what} has shape {arr.shape}; expected {want}")
+    fit = tuple(j if k is None else k for k, j in zip(shape, arr.shape, strict=False))
+    if arr.ndim != len(shape) or arr.shape != fit:
+        want = ", ".join("N" if k is None else str(k) for k in shape) + "," * (len(shape) == 1)
+        raise ConfigurationError(f"{what} has shape {arr.shape}; expected ({want})")
     return arr
 
 
@@ -141,35 +139,26 @@ class BasinMap(Result):
                 f"BasinMap.controller must be a str (BasinMap is made by pp.basin_map), got "
                 f"{self.controller!r:.60}"
             )
-        q0 = _as_matrix(self.q0, "BasinMap.q0")
+        q0 = _as_array(self.q0, "BasinMap.q0", None, None)
         N, n = q0.shape
-        v0 = _as_matrix(self.v0, "BasinMap.v0", n)
-        if v0.shape[0] != N:
-            raise ConfigurationError(f"BasinMap.v0 has {v0.shape[0]} rows; expected {N}")
+        v0 = _as_array(self.v0, "BasinMap.v0", N, n)
         for name in ("outcome", "status"):
-            val = getattr(self, name)
-            if (
-                not isinstance(val, (tuple, list))
-                or len(val) != N
-                or not all(isinstance(x, str) for x in val)
-            ):
-                raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {val!r:.60}")
+            v = getattr(self, name)
+            if not isinstance(v, (tuple, list)) or sum(isinstance(x, str) for x in v) != N:
+                raise ConfigurationError(f"BasinMap.{name} must be {N} strings, got {v!r:.60}")
+            object.__setattr__(self, name, tuple(v))
         bad = [x for x in self.outcome if x not in BASIN_OUTCOMES]
         if bad:
             raise ConfigurationError(
                 f"BasinMap.outcome has {bad[0]!r}; accepted: {', '.join(BASIN_OUTCOMES)}"
             )
-        err = np.array(_as_matrix([self.error], "BasinMap.error")[0])
-        qs = np.array(_as_matrix([self.q_star], "BasinMap.q_star", n)[0])
+        err = _as_array(self.error, "BasinMap.error", N)
+        qs = _as_array(self.q_star, "BasinMap.q_star", n)
         for name in ("t_final", "tolerance"):
             validation.positive(f"BasinMap.{name}", getattr(self, name))
-        if err.shape != (N,):
-            raise ConfigurationError(f"BasinMap.error has {err.size} entries; expected {N}")
         for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
             arr.setflags(write=False)
             object.__setattr__(self, key, arr)
-        object.__setattr__(self, "outcome", tuple(self.outcome))
-        object.__setattr__(self, "status", tuple(self.status))
 
     # ------------------------------------------------------------------ queries
     def __len__(self) -> int:
@@ -198,13 +187,10 @@ class BasinMap(Result):
     def grid(self, what: str = "outcome") -> np.ndarray:
         """``outcome`` (as indices into :data:`BASIN_OUTCOMES`) or ``error`` reshaped to
         :attr:`shape`; axis k runs over ``values[k]``."""
-        if what == "outcome":
-            data = np.array([BASIN_OUTCOMES.index(o) for o in self.outcome])
-        elif what == "error":
-            data = np.asarray(self.error)
-        else:
+        if what not in ("outcome", "error"):
             raise ConfigurationError(f"grid(what) takes 'outcome' or 'error', got {what!r}")
-        return data.reshape(self.shape)
+        codes = [BASIN_OUTCOMES.index(o) for o in self.outcome] if what == "outcome" else None
+        return np.asarray(self.error if codes is None else codes).reshape(self.shape)
 
     # ------------------------------------------------------------------ export
     def to_pandas(self) -> pd.DataFrame:
@@ -244,12 +230,11 @@ class BasinMap(Result):
         sym = np.vectorize(lambda k: _SYMBOL[BASIN_OUTCOMES[k]])(self.grid())
         if len(self.axes) == 1:
             return [f"  {self.axes[0]}: " + "".join(sym)]
-        rows = [
+        return [
             f"  rows {self.axes[1]} (top: {self.values[1][-1]:.3g}), columns "
-            f"{self.axes[0]} ({self.values[0][0]:.3g} .. {self.values[0][-1]:.3g}):"
+            f"{self.axes[0]} ({self.values[0][0]:.3g} .. {self.values[0][-1]:.3g}):",
+            *("    " + "".join(col) for col in sym.T[::-1]),
         ]
-        rows += ["    " + "".join(sym[:, j]) for j in range(self.shape[1] - 1, -1, -1)]
-        return rows
 
     def _title(self) -> str:
         return f"Basin map of {self.controller}"
@@ -294,20 +279,17 @@ class BasinMap(Result):
 
 # ---------------------------------------------------------------------------- the grid
 def _axis_values(name: str, values: object) -> np.ndarray:
-    if isinstance(values, (str, bytes, Mapping)):
-        raise ConfigurationError(f"grid[{name!r}] must be a sequence of numbers, got {values!r}")
+    """One axis of a grid: a non-empty 1-D sequence of finite numbers (text, a dict or a
+    scalar fail NumPy's conversion or the shape)."""
     try:
         arr = np.array(values, dtype=float)
-    except (TypeError, ValueError, OverflowError) as exc:
+    except (TypeError, ValueError, OverflowError):
+        arr = np.full((), np.nan)  # refused below
+    if arr.ndim != 1 or arr.size < 1 or not np.all(np.isfinite(arr)):
         raise ConfigurationError(
-            f"grid[{name!r}] must be a sequence of numbers [rad]/[m], got {values!r:.80}"
-        ) from exc
-    if arr.ndim != 1 or arr.size < 1:
-        raise ConfigurationError(
-            f"grid[{name!r}] must be a 1-D sequence of numbers, got shape {arr.shape}"
+            f"grid[{name!r}] must be a sequence of numbers [rad]/[m] (1-D, not empty, no "
+            f"non-finite values), got {values!r:.80}"
         )
-    if not np.all(np.isfinite(arr)):
-        raise ConfigurationError(f"grid[{name!r}] has non-finite values")
     return arr
 
 
@@ -328,12 +310,10 @@ def grid_states(
             raise ConfigurationError(
                 f"grid must name one or two coordinates, got {len(grid)}: {list(grid)!r:.80}"
             )
-        axes, values = [], []
-        for key, vals in grid.items():
+        for key in grid:
             if not isinstance(key, str) or key not in names:
                 raise ActuationError(f"grid names unknown coordinate {key!r:.40}", names)
-            axes.append(key)
-            values.append(_axis_values(key, vals))
+        axes, values = tuple(grid), tuple(_axis_values(k, v) for k, v in grid.items())
         count = math.prod(len(v) for v in values)
         if count > MAX_GRID_POINTS:
             raise ConfigurationError(
@@ -343,13 +323,13 @@ def grid_states(
         q0 = np.tile(q_star, (count, 1))
         for key, m in zip(axes, mesh, strict=True):
             q0[:, names.index(key)] = m.reshape(-1)
-        return q0, tuple(axes), tuple(values)
+        return q0, axes, values
     if isinstance(grid, (str, bytes)) or grid is None or np.isscalar(grid):
         raise ConfigurationError(
             f"grid must be a dict {{joint: values}} over one or two of {names} or an (N, "
             f"{robot.n}) array of configurations, got {grid!r:.80}"
         )
-    q0 = _as_matrix(grid, "grid", robot.n)
+    q0 = _as_array(grid, "grid", None, robot.n)
     if not 1 <= q0.shape[0] <= MAX_GRID_POINTS:
         raise ConfigurationError(
             f"grid has {q0.shape[0]} configurations; expected 1 to {MAX_GRID_POINTS}"
@@ -417,7 +397,6 @@ def basin_map(
     v0 = None if v0 is None else np.array(robot.check_vector(v0, "v0"))
     if not given(kwargs, "n_out"):
         kwargs = set_field(kwargs, "n_out", 51)
-    progress = validation.flag("progress", progress)
     runs = simulate_many(
         ctrl,
         q0,

@@ -213,8 +213,7 @@ class _TorqueBank:
     def __init__(
         self, robot: Robot, bank: _Bank, ws: np.ndarray, cancel: bool, q_star: np.ndarray
     ) -> None:
-        s, m, n = robot.s, robot.m, robot.n
-        N = len(bank.qs)
+        (N, n), s, m = bank.qs.shape, robot.s, robot.m
         self.bank, self.ws, self.cancel = bank, ws, cancel
         eye = np.eye(m)
         # the law's parameters at (k_a, k_u, K_D) = (1, 1, I) and (0, -1, I): S = a and b
@@ -268,23 +267,21 @@ def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
     m = robot.m
     if torque_limits is None:
         return None
-    what = (
-        f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: none), "
-        f"got {torque_limits!r:.60}"
-    )
     if isinstance(torque_limits, str) and torque_limits == "urdf":
         eff = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
         lim = np.where(np.isfinite(eff) & (eff > 0), eff, np.inf)
     else:
-        if isinstance(torque_limits, (str, bool, np.bool_, bytes)):
-            raise ConfigurationError(what)
         try:
             arr = np.asarray(torque_limits, dtype=float)
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise ConfigurationError(what) from exc
-        lim = np.full(m, float(arr)) if arr.ndim == 0 else arr.copy()
-        if lim.shape != (m,) or not np.all(lim > 0):  # NaN fails too
-            raise ConfigurationError(what)
+            lim = np.full(m, arr) if arr.ndim == 0 else arr.copy()
+        except (TypeError, ValueError, OverflowError):
+            lim = np.zeros(0)  # refused below
+        text = isinstance(torque_limits, (str, bool, np.bool_, bytes))
+        if text or lim.shape != (m,) or not np.all(lim > 0):  # NaN fails too
+            raise ConfigurationError(
+                f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: "
+                f"none), got {torque_limits!r:.60}"
+            )
     if not np.any(np.isfinite(lim)):
         return None
     lim.setflags(write=False)
@@ -389,10 +386,8 @@ class RegionEstimate(Result):
                 f"contains(q, v) needs q and v of shape ({n},) (coordinates "
                 f"{self.coordinate_names}); got {q.shape} and {v.shape}"
             )
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))) or self.empty:
-            return False
-        lo, hi = self.domain
-        if np.any(q < lo) or np.any(q > hi):
+        lo, hi = self.domain  # a NaN q is outside too
+        if self.empty or not (np.all(np.isfinite(v)) and np.all((lo <= q) & (q <= hi))):
             return False
         assert self._member is not None  # checked in __post_init__
         return bool(self._member(q, v))
@@ -494,8 +489,7 @@ def _segment_potential(
     point).
     """
     robot, g = ctrl.robot, ctrl.gains
-    s, n, m = robot.s, robot.n, robot.m
-    N = len(qs)
+    (N, n), s, m = qs.shape, robot.s, robot.m
     q_star = np.asarray(ctrl.q_star, dtype=float)
     dq = qs - q_star  # (N, n)
     nodes, weights = np.polynomial.legendre.leggauss(4)
@@ -536,9 +530,7 @@ class _PidpbcLevel(Level):
         """(q, v) in the certified set at every row (v = 0 by default), (N,) bools: H_d <=
         level, and the segment q* -> q (at :data:`SEGMENT_POINTS` points) where V_d <=
         level and A5, A7 hold (see RegionEstimate.contains)."""
-        if len(qs) == 0:
-            return np.zeros(0, dtype=bool)
-        vs = np.zeros_like(qs) if vs is None else vs
+        vs = np.zeros_like(qs) if vs is None else vs  # (none at all: (0,) bools)
         points, Vd = _segment_potential(self.ctrl, qs)
         H = np.array([self.ctrl.lyapunov(q, v) for q, v in zip(qs, vs, strict=True)])
         own = self.good(qs) & (H <= self.level)
@@ -598,7 +590,7 @@ def _pidpbc_region(
     md_r = bank.inertia_ratio(g, KD)
     Vd = bank.potential(g, KI)
     level, binding, where, what = _pidpbc_bound(
-        ctrl, lev, box, refine, qs, Vd, det_r, md_r, qb, faces, outer.potential(g, KI)
+        lev, refine, qs, Vd, det_r, md_r, qb, faces, outer.potential(g, KI)
     )
     good = (det_r > det_margin) & (md_r > MD_TOLERANCE)
     state: np.ndarray | None = None
@@ -607,8 +599,7 @@ def _pidpbc_region(
     tb = _TorqueBank(robot, bank, ws, ctrl.cancel_potential, ctrl.q_star)
     c, beta, gamma = tb.coefficients(g, ctrl.KP, KI, KD)
     kinetic = 0.5 * np.einsum("ki,kij,kj->k", ws, bank.desired_inertia(g, KD), ws)
-    ok = good & (kinetic > 0)
-    rays = Rays(qs, ws, np.where(ok, Vd, np.inf), kinetic, c, beta, gamma)
+    rays = Rays(qs, ws, np.where(good & (kinetic > 0), Vd, np.inf), kinetic, c, beta, gamma)
     if limit is not None and binding != "equilibrium":
         hit = rays.binding(
             robot, limit, level, ctrl.lyapunov, ctrl.static_torque, box if refine else None
@@ -648,9 +639,7 @@ def _pidpbc_region(
 
 
 def _pidpbc_bound(
-    ctrl: PIDPBC,
     lev: _PidpbcLevel,
-    box: Box,
     refine: bool,
     qs: np.ndarray,
     Vd: np.ndarray,
@@ -664,7 +653,8 @@ def _pidpbc_bound(
     detail): the lowest of the interior sample where A5 or A7 fails (V_d ``Vd``, ratios
     ``det_r``, ``md_r`` at ``qs``) and the lowest boundary samples (``qb`` on ``faces``, V_d
     ``Vb``), each refined with ``refine``; V_d(q*) itself when A7 fails at q*."""
-    V, det_margin = ctrl.desired_potential, lev.det_margin
+    ctrl, box, det_margin = lev.ctrl, lev.box, lev.det_margin
+    V = ctrl.desired_potential
     candidates: list[tuple[float, str, np.ndarray, str]] = []
     for name, bad, what in (
         ("A5", det_r <= det_margin, f"det K(q_u)/det K(q_u*) falls to {det_margin:g}"),
@@ -751,20 +741,15 @@ def _quadratic_region(
                 k = int(np.flatnonzero(hit)[np.argmin(Vs[hit])])
                 level, binding, where = float(Vs[k]), "torque", E[k]
                 detail = f"|tau| reaches {over[k]:.3g} times its limit at this state"
-        rates = np.array([rate(e) for e in E])
-        bad = (rates >= 0.0) & (Vs > 0.0)
+        bad = (np.array([rate(e) for e in E]) >= 0.0) & (Vs > 0.0)
         if np.any(bad):
-            k = int(np.flatnonzero(bad)[np.argmin(Vs[bad])])
-            e = E[k]
+            e = E[np.flatnonzero(bad)[np.argmin(Vs[bad])]]
             if refine:  # the state of smallest V where dV/dt >= 0, from e (SLSQP)
                 x = minimise(V, e, "SLSQP", constraint=rate)
                 e = x if x is not None and rate(x) >= 0.0 and V(x) > 0.0 else e
             if V(e) < level:
                 level, binding, where = V(e), "dV/dt", e
                 detail = f"dV/dt = {rate(e):.3g} >= 0 of the nonlinear closed loop at this state"
-
-    def member(q: np.ndarray, v: np.ndarray) -> bool:
-        return ctrl.lyapunov(q, v) <= level
 
     def draw(g: np.random.Generator) -> tuple[np.ndarray, np.ndarray] | None:
         e = np.sqrt(level) * np.linalg.solve(L.T, _ball(g, 1, 2 * n)[0])
@@ -793,7 +778,7 @@ def _quadratic_region(
         coordinate_names=robot.coordinate_names,
         robot_name=robot.name,
         torque_limit=None if limit is None else np.array(limit),
-        _member=member,
+        _member=lambda q, v: ctrl.lyapunov(q, v) <= level,
         _draw=draw,
     )
 
@@ -877,33 +862,24 @@ def region_of_attraction(
     """
     samples = validation.samples(samples)
     seed = validation.seed(seed)
-    if isinstance(det_margin, bool) or not (
-        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
-    ):
-        raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
-    robot = getattr(ctrl, "robot", None)
-    if robot is None:
+    det_margin = validation.tolerance(det_margin, "det_margin", DET_MARGIN)
+    if not isinstance(ctrl, (IDAPBC, PIDPBC, QuadraticLyapunov)):
         raise ConfigurationError(
-            f"region_of_attraction needs a pidpbc_pin controller (PIDPBC or LQR), got "
-            f"{type(ctrl).__name__}"
+            f"region_of_attraction needs a pidpbc_pin controller with a Lyapunov function, a "
+            f"PIDPBC or LQR (H_d, x^T P x) or an IDAPBC (its H_d), got {type(ctrl).__name__}"
         )
-    q_star = np.asarray(ctrl.q_star, dtype=float)
+    if isinstance(ctrl, PIDPBC) and ctrl.derivative != "exact":
+        raise ConfigurationError(
+            "region_of_attraction needs the exact derivative (derivative='exact'): with "
+            "the filtered derivative of eq. (17) [appdif] the filter state z2 enters the "
+            "loop and H_d is no longer its Lyapunov function"
+        )
+    robot, q_star = ctrl.robot, np.asarray(ctrl.q_star, dtype=float)
     box = validation.domain(robot, domain, centre=q_star)
     validation.require_inside(robot, q_star, box, "the equilibrium q*")
     limit = torque_limit(robot, torque_limits)
     if isinstance(ctrl, IDAPBC):  # its H_d: pidpbc_pin.analysis.region_ida
         return RegionEstimate(**ida_region(ctrl, box, samples, seed, bool(refine), limit))
     if isinstance(ctrl, PIDPBC):
-        if ctrl.derivative != "exact":
-            raise ConfigurationError(
-                "region_of_attraction needs the exact derivative (derivative='exact'): with "
-                "the filtered derivative of eq. (17) [appdif] the filter state z2 enters the "
-                "loop and H_d is no longer its Lyapunov function"
-            )
-        return _pidpbc_region(ctrl, box, samples, seed, float(det_margin), bool(refine), limit)
-    if isinstance(ctrl, QuadraticLyapunov):
-        return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
-    raise ConfigurationError(
-        f"region_of_attraction does not know the Lyapunov function of {type(ctrl).__name__}; "
-        "it takes a PIDPBC (H_d), an IDAPBC (its H_d) or an LQR (x^T P x)"
-    )
+        return _pidpbc_region(ctrl, box, samples, seed, det_margin, bool(refine), limit)
+    return _quadratic_region(ctrl, box, samples, seed, bool(refine), limit)
