@@ -51,8 +51,9 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -223,31 +224,26 @@ class _Problem:
 
     def solve(self, x0: FloatArray, tol_abs: float, xtol: float) -> FloatArray | None:
         """A root from x0 (hybr, else Levenberg-Marquardt then hybr), or None."""
-        x = self._hybr(x0, xtol)
-        if x is not None and self.residual(x) <= tol_abs:
-            return x
-        try:
-            ls = optimize.least_squares(
-                self.fun, x0, jac=self.jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
-            )
-        # a ValueError also stands for a step to a non-finite q (ConfigurationError)
-        except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
-            return None
-        x_ls = np.asarray(ls.x, dtype=float)
-        if not np.all(np.isfinite(x_ls)):
-            return None
-        for x in (self._hybr(x_ls, xtol), x_ls):
-            if x is not None and self.residual(x) <= tol_abs:
-                return x
-        return None
 
-    def _hybr(self, x0: FloatArray, xtol: float) -> FloatArray | None:
+        def tries() -> Iterator[FloatArray | None]:
+            yield self._finite(optimize.root, x0, method="hybr", options={"xtol": xtol})
+            lm = {"method": "lm", "xtol": 1e-15, "ftol": 1e-15, "gtol": 1e-15}
+            x_ls = self._finite(optimize.least_squares, x0, **lm)
+            if x_ls is not None:
+                yield self._finite(optimize.root, x_ls, method="hybr", options={"xtol": xtol})
+                yield x_ls
+
+        return next((x for x in tries() if x is not None and self.residual(x) <= tol_abs), None)
+
+    def _finite(
+        self, solver: Callable[..., Any], x0: FloatArray, **options: Any
+    ) -> FloatArray | None:
+        """``solver(fun, x0, jac=jac, **options).x`` when it is finite, else None."""
         try:
-            sol = optimize.root(self.fun, x0, jac=self.jac, method="hybr", options={"xtol": xtol})
+            x = np.asarray(solver(self.fun, x0, jac=self.jac, **options).x, dtype=float)
         # a ValueError also stands for a step to a non-finite q (ConfigurationError)
         except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - scipy failure modes
             return None
-        x = np.asarray(sol.x, dtype=float)
         return x if np.all(np.isfinite(x)) else None
 
 
@@ -328,17 +324,14 @@ def _stationary(
     robot: Robot, q_u: FloatArray, q_a: FloatArray, free: IntArray, h: float
 ) -> Stationary:
     """The root's residual, Hessian eigenvalues, type and word."""
-    q = np.concatenate([q_u, q_a])
-    residual = float(np.linalg.norm(robot.potential_gradient(q)[: robot.s]))
-    H = robot.potential_hessian(q)
-    H = 0.5 * (H + H.T)[np.ix_(free, free)]
-    lam = np.linalg.eigvalsh(H) if free.size else np.zeros(0)
+    problem = _Problem(robot, np.concatenate([q_u, q_a]), free)
+    lam = np.asarray(np.linalg.eigvalsh(problem.jac(q_u[free])), dtype=float)  # (0,): all flat
     kind = classify(lam, h)
     words = _PENDULUM_WORDS if _pendulum(robot, free) else _OTHER_WORDS
     q_u = np.array(q_u, dtype=float)
     q_u.setflags(write=False)
     lam.setflags(write=False)
-    return Stationary(q_u, residual, lam, kind, words[kind])
+    return Stationary(q_u, problem.residual(q_u[free]), lam, kind, words[kind])
 
 
 def search(
@@ -371,7 +364,7 @@ def search(
     hess = np.array([robot.potential_hessian(np.concatenate([p, q_a]))[:s, :s] for p in points])
     flat_mask = np.all(np.abs(grads) <= tol_abs, axis=0)
     free = np.flatnonzero(~flat_mask)
-    sub = hess[:, free][:, :, free] if free.size else np.zeros((1, 0, 0))
+    sub = hess[:, free][:, :, free]  # (starts, 0, 0) when every coordinate is flat
     h = HESSIAN_ZERO_RTOL * max(float(np.abs(sub).max(initial=0.0)), SCALE_FLOOR)
     reference = np.clip(np.zeros(s), lo_l[:s], hi_l[:s])
     # what every outcome shares: no root yet, and the evaluations of the starts
@@ -388,9 +381,7 @@ def search(
         if x is None:
             failed += 1
             continue
-        q_u = reference.copy()
-        q_u[free] = x
-        q_u_in = _into_limits(robot, q_u)
+        q_u_in = _into_limits(robot, problem.at(x)[:s])
         if q_u_in is None:
             continue
         res = problem.residual(q_u_in[free])
@@ -447,16 +438,11 @@ def nearest(
         q_u = np.array(r.q_u, dtype=float)
         q_u[flat] = target[flat]
         candidates.append(q_u + periodic * _TWO_PI * np.round((target - q_u) / _TWO_PI))
-    if free.size:
-        problem = _Problem(robot, guess, free)
-        x = problem.solve(target[free], tol_abs, xtol)
-        if x is not None:
-            local = target.copy()
-            local[free] = x
-            if not candidates or _within(robot, local):
-                candidates.append(local)
+    problem = _Problem(robot, guess, free)
+    x = problem.solve(target[free], tol_abs, xtol) if free.size else None
+    if x is not None and (not candidates or _within(robot, problem.at(x)[:s])):
+        candidates.append(problem.at(x)[:s])
     if not candidates:
         return None
-    dist = [float(np.linalg.norm(c - target)) for c in candidates]
-    best = candidates[int(np.argmin(dist))]
+    best = min(candidates, key=lambda c: float(np.linalg.norm(c - target)))  # the first on a tie
     return _stationary(robot, best, q_a, free, found.hessian_tolerance), found

@@ -49,9 +49,8 @@ def run_pinocchio(o: Options) -> Trajectory:
     status, message = stop_message(loop, stop)
     if stop is not None:
         t_last, x_last = (stop.t, stop.x) if stop.t_ok is None else (stop.t_ok, stop.x_ok)
-        rec = loop.records
         if x_last is not None and np.all(np.isfinite(x_last[: 2 * loop.n])):
-            if not rec.t or t_last > rec.t[-1]:
+            if not loop.records.t or t_last > loop.records.t[-1]:
                 loop.record(t_last, x_last)
     return assemble(loop, status, message, wall)
 

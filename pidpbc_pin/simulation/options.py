@@ -302,7 +302,6 @@ def _schedule(
 ) -> list[tuple[float, FloatArray]]:
     robot = ctrl.robot
     n, m, s = robot.n, robot.m, robot.s
-    names = tuple(robot.coordinate_names)
     if isinstance(setpoints, (str, bytes, dict)) or not isinstance(setpoints, Iterable | None):
         raise ConfigurationError(
             "setpoints must be a sequence of pairs (time [s], q_star) or None, got "
@@ -330,7 +329,7 @@ def _schedule(
         label = f"setpoints[{i}] q_star"
         if m != n and _ndim(qs) == 1 and len(cast("Sized", qs)) == m:  # q_a* only: q_u* kept
             qs = np.concatenate([prev[:s], vector(qs, m, label)])
-        schedule.append((ts, vector(qs, n, label, names)))
+        schedule.append((ts, vector(qs, n, label, tuple(robot.coordinate_names))))
     if schedule and not callable(getattr(ctrl, "with_setpoint", None)):
         raise ConfigurationError(
             f"setpoints need a controller with with_setpoint(q_star) and state_jump(new, xi); "
@@ -380,27 +379,23 @@ def _initial_state(ctrl: Controller, q0: FloatArray, v0: FloatArray, fb: Feedbac
     k, xi0, z1_0, z2_0 = int(ctrl.state_size), fb.xi0, fb.z1_0, fb.z2_0
     if xi0 is not None:  # without z1_0, z2_0 (Feedback checked)
         return vector(np.atleast_1d(xi0) if k else np.asarray(xi0, float).reshape(-1), k, "xi0")
-    xi: ArrayLike
-    if z1_0 is None and z2_0 is None:
-        xi = ctrl.initial_state(q0, v0)
-    else:
-        m = ctrl.robot.m  # z1 and z2 of the PID-PBC have m entries each
-        parts = {
-            name: vector(
-                [val] if _ndim(val) == 0 and not isinstance(val, (str, bytes)) else val,
-                m,
-                f"{name}_0",
-            )
-            for name, val in (("z1", z1_0), ("z2", z2_0))
-            if val is not None
-        }
-        try:
-            xi = cast("_InitialParts", ctrl).initial_state(q0, v0, **parts)
-        except TypeError as exc:
-            raise ConfigurationError(
-                f"z1_0 / z2_0 need a controller whose initial_state accepts z1=, z2= "
-                f"(PID-PBC); {type(ctrl).__name__} does not: pass xi0 instead ({exc})"
-            ) from exc
+    m = ctrl.robot.m  # z1 and z2 of the PID-PBC have m entries each
+    parts = {  # none: ctrl.initial_state(q0, v0)
+        name: vector(
+            [val] if _ndim(val) == 0 and not isinstance(val, (str, bytes)) else val, m, f"{name}_0"
+        )
+        for name, val in (("z1", z1_0), ("z2", z2_0))
+        if val is not None
+    }
+    try:
+        xi = cast("_InitialParts", ctrl).initial_state(q0, v0, **parts)
+    except TypeError as exc:
+        if not parts:
+            raise
+        raise ConfigurationError(
+            f"z1_0 / z2_0 need a controller whose initial_state accepts z1=, z2= "
+            f"(PID-PBC); {type(ctrl).__name__} does not: pass xi0 instead ({exc})"
+        ) from exc
     arr = np.asarray(xi, dtype=float).reshape(-1)
     if arr.shape != (k,) or not np.all(np.isfinite(arr)):
         raise ConfigurationError(
@@ -777,12 +772,11 @@ def warn_deprecated(keys: Iterable[str], stacklevel: int = 2) -> None:
     """One ``DeprecationWarning`` for the deprecated simulate() keywords ``keys``, naming
     the group of each (``stacklevel`` counted from the caller)."""
     keys = list(keys)
+    fields = {group: [f"{key}=..." for key in keys if DEPRECATED[key] == group] for group in GROUPS}
     news = ", ".join(
-        f"{group}=pidpbc_pin.{cls.__name__}("
-        + ", ".join(f"{key}=..." for key in keys if DEPRECATED[key] == group)
-        + ")"
-        for group, cls in GROUPS.items()
-        if any(DEPRECATED[key] == group for key in keys)
+        f"{group}=pidpbc_pin.{GROUPS[group].__name__}({', '.join(mine)})"
+        for group, mine in fields.items()
+        if mine
     )
     warnings.warn(
         f"simulate({', '.join(f'{key}=...' for key in keys)}) is deprecated and will be "
@@ -830,9 +824,9 @@ def make_options(
     groups or their deprecated fields, see :func:`resolve`); the groups checked their
     fields when they were made."""
     kw = resolve(kw, stacklevel=3)
-    solver: Solver = kw["solver"]
-    feedback: Feedback = kw["feedback"]
-    physics: Physics = kw["physics"]
+    solver, feedback, physics = cast(
+        "tuple[Solver, Feedback, Physics]", (kw["solver"], kw["feedback"], kw["physics"])
+    )
     check_controller(ctrl)
     ctrl = _with_form(ctrl, feedback.form)
     robot = ctrl.robot

@@ -16,17 +16,17 @@ from __future__ import annotations
 import csv
 import math
 import os
-import stat
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from .._files import atomic_write, check_output_path, read_npz
+from .._files import _checked, atomic_write, read_npz
 from .._lazy import LazyModule
 from ..errors import ConfigurationError, ExtraUnavailable
 from ..protocols import FloatArray
+from ..validation import finite_real
 from .protocol import Controller
 
 if TYPE_CHECKING:
@@ -163,13 +163,9 @@ class LimitReport:
 
     def to_dict(self) -> dict[str, list[float] | list[int] | int | str]:
         """JSON-serialisable summary."""
-        return {
-            "limits": [float(x) for x in self.limits],
-            "count": int(self.count),
-            "peak_ratio": [float(x) for x in self.peak_ratio],
-            "over": [int(x) for x in self.over],
-            "unit": self.unit,
-        }
+        arrays = {"limits": float, "peak_ratio": float, "over": int}
+        out = {k: [kind(x) for x in getattr(self, k)] for k, kind in arrays.items()}
+        return {**out, "count": int(self.count), "unit": self.unit}
 
 
 def limit_report(signal: np.ndarray, limits: np.ndarray, unit: str) -> LimitReport:
@@ -360,19 +356,15 @@ class Trajectory:
         n, names = self.q.shape[1], list(self.coordinate_names)
         if coordinates is None:
             return list(range(n))
-        if isinstance(coordinates, (str, int, np.integer)):
-            coordinates = [coordinates]
+        index = {name: i for i, name in enumerate(names)} | {i: i % n for i in range(-n, n)}
         out = []
-        for c in coordinates:
-            if isinstance(c, (int, np.integer)) and -n <= c < n:
-                out.append(int(c) % n)
-            elif isinstance(c, str) and c in names:
-                out.append(names.index(c))
-            else:
+        for c in [coordinates] if isinstance(coordinates, (str, int, np.integer)) else coordinates:
+            if not isinstance(c, (str, int, np.integer)) or c not in index:
                 raise ConfigurationError(
                     f"unknown coordinate {c!r}; coordinates are {names} (or their indices in "
                     f"[{-n}, {n}))"
                 )
+            out.append(index[c])
         return out
 
     # ------------------------------------------------------------------ analysis
@@ -533,11 +525,7 @@ class Trajectory:
         }
         out["t"] = tq.copy()
         for k, seg in enumerate(segs):
-            mask = which == k
-            if not np.any(mask):
-                continue
-            ts = seg.t
-            x = tq[mask]
+            mask, ts = which == k, seg.t
             for name in self._ARRAYS[1:]:  # after t
                 arr, dst = getattr(seg, name), out[name]
                 if arr is None or dst is None:
@@ -546,9 +534,9 @@ class Trajectory:
                     dst[mask] = arr[0]
                 elif name in ("q", "v"):
                     deriv = seg.v if name == "q" else seg.qdd
-                    dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(x)
+                    dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(tq[mask])
                 else:  # piecewise linear
-                    dst[mask] = make_interp_spline(ts, arr, k=1, axis=0)(x)
+                    dst[mask] = make_interp_spline(ts, arr, k=1, axis=0)(tq[mask])
         return Trajectory(**out, **self._meta())  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ files
@@ -564,17 +552,13 @@ class Trajectory:
             ConfigurationError: ``path`` empty, a folder, or in a missing or unwritable
                 folder (checked before writing).
         """
-        path = check_output_path(path, "path")
-        if not path.endswith(".npz") and not _is_stream(path):
+        path, _, direct = _checked(path, "path", create_parents=False)  # direct: a device, FIFO
+        if not path.endswith(".npz") and not direct:
             path += ".npz"
         arrays = {n: a for n, a in self._arrays().items() if a is not None}
-        meta: dict[str, Any] = {name: np.array(getattr(self, name)) for name in _NPZ_TEXT}
-        meta.update(
-            coordinate_names=np.array(self.coordinate_names, dtype=str),
-            setpoint_times=np.array(self.setpoint_times, dtype=float),
-            control_period=np.array(np.nan if self.control_period is None else self.control_period),
-            nfev=np.array(self.nfev),
-            wall_time=np.array(self.wall_time),
+        meta: dict[str, Any] = {n: np.array(getattr(self, n)) for n in (*_NPZ_TEXT, *_NPZ_META)}
+        meta["control_period"] = np.array(
+            np.nan if self.control_period is None else self.control_period
         )
         with atomic_write(path, "wb", argument="path") as f:
             np.savez_compressed(f, **arrays, **meta)
@@ -832,8 +816,7 @@ def check_settling(band: object, absolute: object, reference: object, what: str 
                 f"{what}absolute band must be finite and > 0, got {absolute!r}"
             )
         return
-    real = isinstance(band, (int, float, np.integer, np.floating)) and not isinstance(band, bool)
-    if not (real and math.isfinite(cast(float, band)) and cast(float, band) > 0):
+    if not (finite_real(band) and cast(float, band) > 0):
         raise ConfigurationError(f"{what}band must be finite and > 0, got {band!r}")
     if reference not in ("initial", "peak"):
         raise ConfigurationError(f"{what}reference must be 'initial' or 'peak', got {reference!r}")
@@ -847,30 +830,19 @@ def _cuts(t: np.ndarray) -> list[int]:
 
 def _positive(name: str, value: object) -> float:
     """A finite number > 0, else a :class:`~pidpbc_pin.ConfigurationError` naming it."""
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    if not ok or not (math.isfinite(float(value)) and float(value) > 0):  # type: ignore[arg-type]
+    if not (finite_real(value) and cast(float, value) > 0):
         raise ConfigurationError(f"{name} must be a finite number > 0, got {value!r:.40}")
-    return float(value)  # type: ignore[arg-type]
+    return float(cast(float, value))
 
 
-#: Members every file of :meth:`Trajectory.save_npz` holds.
 #: Text members of :meth:`Trajectory.save_npz`, and the value of each a file without it means
 #: (the later ones came with later versions).
 _NPZ_TEXT = {"status": None, "message": None, "robot_name": None, "form": None,
              "plant_name": "", "engine": "pinocchio"}  # fmt: skip
-_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", "status", "message", "robot_name", "form",
-                 "coordinate_names", "setpoint_times", "control_period", "nfev",
-                 "wall_time")  # fmt: skip
-
-
-def _is_stream(path: str) -> bool:
-    """Whether ``path`` names an existing character device, block device or FIFO (followed
-    through symlinks): such a target keeps its name."""
-    try:
-        mode = os.stat(path).st_mode
-    except OSError:
-        return False
-    return stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISFIFO(mode)
+#: Other members of every file of :meth:`Trajectory.save_npz` (control_period: NaN for None).
+_NPZ_META = ("coordinate_names", "setpoint_times", "nfev", "wall_time", "control_period")
+_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", *(k for k, v in _NPZ_TEXT.items() if v is None),
+                 *_NPZ_META)  # fmt: skip
 
 
 def _check_npz_shapes(
