@@ -195,15 +195,15 @@ def classify(eigenvalues: FloatArray, h: float) -> str:
     return "saddle"
 
 
+@dataclass
 class _Problem:
-    """grad V_u and its Jacobian over the searched coordinates, with a counter."""
+    """grad V_u and its Jacobian over the searched coordinates ``free`` of ``q`` (the other
+    coordinates held; ``q`` is not changed), with a counter."""
 
-    def __init__(self, robot: Robot, q: FloatArray, free: IntArray) -> None:
-        self.robot = robot
-        self.q = np.array(q, dtype=float)
-        self.free = free
-        self.s = robot.s
-        self.evaluations = 0
+    robot: Robot
+    q: FloatArray
+    free: IntArray
+    evaluations: int = 0
 
     def at(self, x: FloatArray) -> FloatArray:
         q = self.q.copy()
@@ -220,7 +220,7 @@ class _Problem:
 
     def residual(self, x: FloatArray) -> float:
         self.evaluations += 1
-        return float(np.linalg.norm(self.robot.potential_gradient(self.at(x))[: self.s]))
+        return float(np.linalg.norm(self.robot.potential_gradient(self.at(x))[: self.robot.s]))
 
     def solve(self, x0: FloatArray, tol_abs: float, xtol: float) -> FloatArray | None:
         """A root from x0 (hybr, else Levenberg-Marquardt then hybr), or None."""
@@ -394,11 +394,10 @@ def search(
             found.append((q_u_in, res))
     energies = [robot.potential_energy(np.concatenate([q, q_a])) for q, _ in found]
     vscale = max([abs(e) for e in energies] + [SCALE_FLOOR])
-    order = sorted(
-        range(len(found)),
-        key=lambda j: (round(energies[j] / vscale, 9), tuple(found[j][0])),
+    ranked = sorted(
+        zip(energies, found, strict=True), key=lambda p: (round(p[0] / vscale, 9), tuple(p[1][0]))
     )
-    roots = tuple(_stationary(robot, found[j][0], q_a, free, h) for j in order)
+    roots = tuple(_stationary(robot, q_u, q_a, free, h) for _, (q_u, _) in ranked)
     return replace(
         base,
         roots=roots,

@@ -17,7 +17,7 @@ import csv
 import math
 import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
@@ -278,9 +278,6 @@ class Trajectory:
 
     _ARRAYS = ("t", "q", "v", "qdd", "tau", "u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U",
                "q_star", "dissipation", "xi", "tau_command", "disturbance")  # fmt: skip
-    _META = ("status", "message", "coordinate_names", "robot_name", "setpoint_times",
-             "control_period", "form", "nfev", "wall_time", "controller", "torque_saturation",
-             "velocity_limit", "plant_name", "engine")  # fmt: skip
 
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
@@ -316,9 +313,6 @@ class Trajectory:
         if self.diagnostics_pending:
             self._evaluate_diagnostics()
         return dict(self.__dict__)  # restored by pickle's default, __dict__.update
-
-    def _meta(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self._META}
 
     def _arrays(self) -> dict[str, Any]:  # np.ndarray or None each
         return {name: getattr(self, name) for name in self._ARRAYS}
@@ -497,7 +491,7 @@ class Trajectory:
         kw: dict[str, Any] = {n: None if a is None else a[sl] for n, a in self._arrays().items()}
         t = kw["t"]
         inside = tuple(ts for ts in self.setpoint_times if t[0] < ts <= t[-1])
-        return Trajectory(**kw, **{**self._meta(), "setpoint_times": inside})
+        return replace(self, **kw, setpoint_times=inside, _deferred=None)  # the same metadata
 
     def sample(self, t: float | Sequence[float] | np.ndarray) -> Trajectory:
         """The trajectory interpolated at times ``t`` [s] (scalar or array within the run).
@@ -537,7 +531,7 @@ class Trajectory:
                     dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(tq[mask])
                 else:  # piecewise linear
                     dst[mask] = make_interp_spline(ts, arr, k=1, axis=0)(tq[mask])
-        return Trajectory(**out, **self._meta())  # type: ignore[arg-type]
+        return replace(self, **out, _deferred=None)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ files
     def save_npz(self, path: str | os.PathLike[str]) -> None:
@@ -646,15 +640,10 @@ class Trajectory:
         (``"rad or m"`` and so on when unknown, e.g. after :meth:`load_npz`)."""
         n, m = self.q.shape[1], self.tau.shape[1]
         kinds = tuple(getattr(getattr(self.controller, "robot", None), "joint_kinds", ()))
-        if len(kinds) == n:
-            angular = [k in ("revolute", "continuous") for k in kinds]
-            pos = ["rad" if a else "m" for a in angular]
-            vel = [f"{p}/s" for p in pos]
-            acc = [f"{p}/s^2" for p in pos]
-            force = ["N m" if a else "N" for a in angular][n - m :]
-        else:
-            pos, vel, acc = ["rad or m"] * n, ["rad/s or m/s"] * n, ["rad/s^2 or m/s^2"] * n
-            force = ["N m or N"] * m
+        ang = [k in ("revolute", "continuous") for k in kinds] if len(kinds) == n else [None] * n
+        pos = [{True: "rad", False: "m", None: "rad or m"}[a] for a in ang]
+        force = [{True: "N m", False: "N", None: "N m or N"}[a] for a in ang][n - m :]
+        vel, acc = ([p.replace(" or ", f"{d} or ") + d for p in pos] for d in ("/s", "/s^2"))
         units = {"q": pos, "q_star": pos, "v": vel, "qdd": acc}
         units.update(dict.fromkeys(("tau", "u", "tau_command", "disturbance"), force))
         units.update(dict.fromkeys(("H_d", "U", "dissipation"), ["J"]))
