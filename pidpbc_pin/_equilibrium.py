@@ -385,13 +385,11 @@ def search(
         if q_u_in is None:
             continue
         res = problem.residual(q_u_in[free])
-        for j, (other, r_other) in enumerate(found):
-            if _distance(robot, q_u_in, other) <= DEDUP_TOL:
-                if res < r_other:
-                    found[j] = (q_u_in, res)
-                break
-        else:
+        same = [j for j, (q, _) in enumerate(found) if _distance(robot, q_u_in, q) <= DEDUP_TOL]
+        if not same:
             found.append((q_u_in, res))
+        elif res < found[same[0]][1]:  # the same equilibrium, a smaller residual
+            found[same[0]] = (q_u_in, res)
     energies = [robot.potential_energy(np.concatenate([q, q_a])) for q, _ in found]
     vscale = max([abs(e) for e in energies] + [SCALE_FLOOR])
     ranked = sorted(

@@ -444,18 +444,15 @@ def _check_joint_limits(
         ("the controller's q_star", np.asarray(q_star, dtype=float)),
         *((f"setpoints[{i}] q_star", qs) for i, (_, qs) in enumerate(schedule)),
     ):
-        bad = np.flatnonzero((q < lo) | (q > hi))
-        if bad.size == 0:
-            continue
-        i = int(bad[0])
-        msg = (
-            f"{label}: {names[i]} = {q[i]:.6g} is outside its joint limits "
-            f"[{lo[i]:.6g}, {hi[i]:.6g}] (URDF <limit>); pass joint_limits='warn' or 'ignore' "
-            "to simulate it anyway"
-        )
-        if mode == "refuse":
-            raise ConfigurationError(msg)
-        warnings.warn(msg, JointLimitWarning, stacklevel=4)
+        for i in np.flatnonzero((q < lo) | (q > hi))[:1]:  # the first coordinate outside
+            msg = (
+                f"{label}: {names[i]} = {q[i]:.6g} is outside its joint limits "
+                f"[{lo[i]:.6g}, {hi[i]:.6g}] (URDF <limit>); pass joint_limits='warn' or 'ignore' "
+                "to simulate it anyway"
+            )
+            if mode == "refuse":
+                raise ConfigurationError(msg)
+            warnings.warn(msg, JointLimitWarning, stacklevel=4)
 
 
 def _check_same_joints(nominal: Robot, plant: Robot) -> None:

@@ -744,15 +744,14 @@ class Trajectory:
         except ImportError as exc:
             raise ExtraUnavailable("xarray", "xarray", "Trajectory.to_xarray()", exc) from exc
         names, act = self._labels()
-        units = self._signal_units()
-
-        def joined(values: Sequence[str]) -> str:
-            return values[0] if len(set(values)) == 1 else ", ".join(values)
-
+        # one unit a signal: the columns' own, or theirs in coordinate order when they differ
+        units = {
+            k: u[0] if len(set(u)) == 1 else ", ".join(u) for k, u in self._signal_units().items()
+        }
         data: dict[str, Any] = {}
         for key in keys:
             arr = np.array(getattr(self, key), dtype=float)
-            attrs = {"units": joined(units[key])} if key in units else {}
+            attrs = {"units": units[key]} if key in units else {}
             data[key] = xr.Variable(("t", *TABLE_DIMS.get(key, ("actuated",))), arr, attrs=attrs)
         coords: dict[str, Any] = {
             "t": xr.Variable(("t",), np.array(self.t, dtype=float), attrs={"units": "s"}),
