@@ -367,12 +367,11 @@ def search(
     sub = hess[:, free][:, :, free]  # (starts, 0, 0) when every coordinate is flat
     h = HESSIAN_ZERO_RTOL * max(float(np.abs(sub).max(initial=0.0)), SCALE_FLOOR)
     reference = np.clip(np.zeros(s), lo_l[:s], hi_l[:s])
+    flat = tuple(int(i) for i in np.flatnonzero(flat_mask))
     # what every outcome shares: no root yet, and the evaluations of the starts
-    base = Search((), (), q_a, (lo, hi), len(points), method, seed, tol_abs, h, len(points), 0)
+    base = Search((), flat, q_a, (lo, hi), len(points), method, seed, tol_abs, h, len(points), 0)
     if free.size == 0:
-        return replace(
-            base, roots=(_stationary(robot, reference, q_a, free, h),), flat=tuple(range(s))
-        )
+        return replace(base, roots=(_stationary(robot, reference, q_a, free, h),))
     problem = _Problem(robot, np.concatenate([reference, q_a]), free)
     found: list[tuple[FloatArray, float]] = []
     failed = 0
@@ -397,11 +396,7 @@ def search(
     )
     roots = tuple(_stationary(robot, q_u, q_a, free, h) for _, (q_u, _) in ranked)
     return replace(
-        base,
-        roots=roots,
-        flat=tuple(int(i) for i in np.flatnonzero(flat_mask)),
-        evaluations=base.evaluations + problem.evaluations,
-        failed=failed,
+        base, roots=roots, evaluations=base.evaluations + problem.evaluations, failed=failed
     )
 
 

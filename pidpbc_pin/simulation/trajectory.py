@@ -473,10 +473,9 @@ class Trajectory:
         e = np.abs(self.q[:, idx] - self.q_star[-1, idx])
         if absolute is not None:
             b = np.broadcast_to(np.asarray(absolute, dtype=float), (len(idx),))
-        elif reference == "initial":
-            b = band * np.where(e[0] > 0, e[0], e.max(axis=0))
-        else:
-            b = band * e.max(axis=0)
+        else:  # relative to the initial error, or to the largest one (also where e(t0) = 0)
+            peak = e.max(axis=0)
+            b = band * (np.where(e[0] > 0, e[0], peak) if reference == "initial" else peak)
         return _settle_time(self.t, e, b)
 
     def segments(self) -> list[Trajectory]:
@@ -781,15 +780,12 @@ def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
     samples; ``inf`` when the last sample is outside, 0 when no sample is."""
     t_s = t[0]
     for j in range(e.shape[1]):
-        outside = np.flatnonzero(~(e[:, j] <= b[j]))  # NaN counts as outside
-        if outside.size == 0:
-            continue
-        k = int(outside[-1])
-        if k == len(t) - 1:
-            return float("inf")
-        e0, e1 = e[k, j], e[k + 1, j]
-        frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 and math.isfinite(e0) else 1.0
-        t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
+        for k in np.flatnonzero(~(e[:, j] <= b[j]))[-1:]:  # the last sample outside (NaN is)
+            if k == len(t) - 1:
+                return float("inf")
+            e0, e1 = e[k, j], e[k + 1, j]
+            frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 and math.isfinite(e0) else 1.0
+            t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
     return float(t_s - t[0])
 
 
