@@ -709,11 +709,9 @@ class Physics:
         _choice("joint_limits", self.joint_limits, JOINT_LIMIT_MODES)
 
 
-#: The groups by the keyword of :func:`~pidpbc_pin.simulate` that takes each.
+#: The groups by the keyword of :func:`~pidpbc_pin.simulate` that takes each (solver=Solver...).
 GROUPS: dict[str, type[Solver] | type[Feedback] | type[Physics]] = {
-    "solver": Solver,
-    "feedback": Feedback,
-    "physics": Physics,
+    cls.__name__.lower(): cls for cls in (Solver, Feedback, Physics)
 }
 #: The deprecated keywords of :func:`~pidpbc_pin.simulate` (removed in the next release)
 #: -> the group keyword whose field of the same name replaces each.

@@ -662,11 +662,10 @@ class Trajectory:
         for key in signals:
             arr = np.asarray(getattr(self, key))
             dims = TABLE_DIMS.get(key, ("actuated",))
+            joints = {"coordinate": names, "actuated": act}.get(dims[0]) if len(dims) == 1 else None
             for idx in np.ndindex(arr.shape[1:]):  # q[joint], tau[joint]; K[i,j], xi[i]; H_d
-                if dims in (("coordinate",), ("actuated",)):
-                    col = f"{key}[{(names if dims == ('coordinate',) else act)[idx[0]]}]"
-                else:
-                    col = f"{key}[{','.join(map(str, idx))}]" if idx else key
+                index = ",".join(map(str, idx)) if joints is None else joints[idx[0]]
+                col = f"{key}[{index}]" if idx else key
                 cols[col] = arr[(slice(None),) + idx]
                 if key in units:
                     col_units[col] = units[key][idx[0] if idx else 0]
