@@ -338,11 +338,10 @@ class Trajectory:
         return int(self.t.shape[0])
 
     def __repr__(self) -> str:
-        verdict = self.convergence()
         word = {True: "converged", False: "did not converge", None: "no set point"}
         return (
             f"Trajectory({self.robot_name!r}, status={self.status!r} "
-            f"({word[verdict.converged]}), N={len(self)}, "
+            f"({word[self.convergence().converged]}), N={len(self)}, "
             f"t=[{self.t[0]:.4g}, {self.t[-1]:.4g}] s, coordinates={list(self.coordinate_names)})"
         )
 
