@@ -792,11 +792,13 @@ def check_settling(band: object, absolute: object, reference: object, what: str 
     ``absolute`` finite and > 0, else ``band`` finite and > 0 and ``reference`` one of
     ``"initial"``, ``"peak"``."""
     if absolute is not None:
-        b = np.asarray(absolute, dtype=float)
+        bad = ConfigurationError(f"{what}absolute band must be finite and > 0, got {absolute!r}")
+        try:
+            b = np.asarray(absolute, dtype=float)
+        except (TypeError, ValueError) as exc:  # text, a mapping
+            raise bad from exc
         if np.any(b <= 0) or not np.all(np.isfinite(b)):
-            raise ConfigurationError(
-                f"{what}absolute band must be finite and > 0, got {absolute!r}"
-            )
+            raise bad
         return
     if not (finite_real(band) and cast(float, band) > 0):
         raise ConfigurationError(f"{what}band must be finite and > 0, got {band!r}")
