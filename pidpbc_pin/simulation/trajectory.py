@@ -16,17 +16,17 @@ from __future__ import annotations
 import csv
 import math
 import os
-import stat
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from .._files import atomic_write, check_output_path, read_npz
+from .._files import _checked, atomic_write, read_npz
 from .._lazy import LazyModule
 from ..errors import ConfigurationError, ExtraUnavailable
 from ..protocols import FloatArray
+from ..validation import finite_real
 from .protocol import Controller
 
 if TYPE_CHECKING:
@@ -163,13 +163,9 @@ class LimitReport:
 
     def to_dict(self) -> dict[str, list[float] | list[int] | int | str]:
         """JSON-serialisable summary."""
-        return {
-            "limits": [float(x) for x in self.limits],
-            "count": int(self.count),
-            "peak_ratio": [float(x) for x in self.peak_ratio],
-            "over": [int(x) for x in self.over],
-            "unit": self.unit,
-        }
+        arrays = {"limits": float, "peak_ratio": float, "over": int}
+        out = {k: [kind(x) for x in getattr(self, k)] for k, kind in arrays.items()}
+        return {**out, "count": int(self.count), "unit": self.unit}
 
 
 def limit_report(signal: np.ndarray, limits: np.ndarray, unit: str) -> LimitReport:
@@ -282,9 +278,6 @@ class Trajectory:
 
     _ARRAYS = ("t", "q", "v", "qdd", "tau", "u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U",
                "q_star", "dissipation", "xi", "tau_command", "disturbance")  # fmt: skip
-    _META = ("status", "message", "coordinate_names", "robot_name", "setpoint_times",
-             "control_period", "form", "nfev", "wall_time", "controller", "torque_saturation",
-             "velocity_limit", "plant_name", "engine")  # fmt: skip
 
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
@@ -321,9 +314,6 @@ class Trajectory:
             self._evaluate_diagnostics()
         return dict(self.__dict__)  # restored by pickle's default, __dict__.update
 
-    def _meta(self) -> dict[str, Any]:
-        return {name: getattr(self, name) for name in self._META}
-
     def _arrays(self) -> dict[str, Any]:  # np.ndarray or None each
         return {name: getattr(self, name) for name in self._ARRAYS}
 
@@ -348,11 +338,10 @@ class Trajectory:
         return int(self.t.shape[0])
 
     def __repr__(self) -> str:
-        verdict = self.convergence()
         word = {True: "converged", False: "did not converge", None: "no set point"}
         return (
             f"Trajectory({self.robot_name!r}, status={self.status!r} "
-            f"({word[verdict.converged]}), N={len(self)}, "
+            f"({word[self.convergence().converged]}), N={len(self)}, "
             f"t=[{self.t[0]:.4g}, {self.t[-1]:.4g}] s, coordinates={list(self.coordinate_names)})"
         )
 
@@ -360,19 +349,15 @@ class Trajectory:
         n, names = self.q.shape[1], list(self.coordinate_names)
         if coordinates is None:
             return list(range(n))
-        if isinstance(coordinates, (str, int, np.integer)):
-            coordinates = [coordinates]
+        index = {name: i for i, name in enumerate(names)} | {i: i % n for i in range(-n, n)}
         out = []
-        for c in coordinates:
-            if isinstance(c, (int, np.integer)) and -n <= c < n:
-                out.append(int(c) % n)
-            elif isinstance(c, str) and c in names:
-                out.append(names.index(c))
-            else:
+        for c in [coordinates] if isinstance(coordinates, (str, int, np.integer)) else coordinates:
+            if not isinstance(c, (str, int, np.integer)) or c not in index:
                 raise ConfigurationError(
                     f"unknown coordinate {c!r}; coordinates are {names} (or their indices in "
                     f"[{-n}, {n}))"
                 )
+            out.append(index[c])
         return out
 
     # ------------------------------------------------------------------ analysis
@@ -487,10 +472,9 @@ class Trajectory:
         e = np.abs(self.q[:, idx] - self.q_star[-1, idx])
         if absolute is not None:
             b = np.broadcast_to(np.asarray(absolute, dtype=float), (len(idx),))
-        elif reference == "initial":
-            b = band * np.where(e[0] > 0, e[0], e.max(axis=0))
-        else:
-            b = band * e.max(axis=0)
+        else:  # relative to the initial error, or to the largest one (also where e(t0) = 0)
+            peak = e.max(axis=0)
+            b = band * (np.where(e[0] > 0, e[0], peak) if reference == "initial" else peak)
         return _settle_time(self.t, e, b)
 
     def segments(self) -> list[Trajectory]:
@@ -505,7 +489,7 @@ class Trajectory:
         kw: dict[str, Any] = {n: None if a is None else a[sl] for n, a in self._arrays().items()}
         t = kw["t"]
         inside = tuple(ts for ts in self.setpoint_times if t[0] < ts <= t[-1])
-        return Trajectory(**kw, **{**self._meta(), "setpoint_times": inside})
+        return replace(self, **kw, setpoint_times=inside, _deferred=None)  # the same metadata
 
     def sample(self, t: float | Sequence[float] | np.ndarray) -> Trajectory:
         """The trajectory interpolated at times ``t`` [s] (scalar or array within the run).
@@ -533,11 +517,7 @@ class Trajectory:
         }
         out["t"] = tq.copy()
         for k, seg in enumerate(segs):
-            mask = which == k
-            if not np.any(mask):
-                continue
-            ts = seg.t
-            x = tq[mask]
+            mask, ts = which == k, seg.t
             for name in self._ARRAYS[1:]:  # after t
                 arr, dst = getattr(seg, name), out[name]
                 if arr is None or dst is None:
@@ -546,10 +526,10 @@ class Trajectory:
                     dst[mask] = arr[0]
                 elif name in ("q", "v"):
                     deriv = seg.v if name == "q" else seg.qdd
-                    dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(x)
+                    dst[mask] = CubicHermiteSpline(ts, arr, deriv, axis=0)(tq[mask])
                 else:  # piecewise linear
-                    dst[mask] = make_interp_spline(ts, arr, k=1, axis=0)(x)
-        return Trajectory(**out, **self._meta())  # type: ignore[arg-type]
+                    dst[mask] = make_interp_spline(ts, arr, k=1, axis=0)(tq[mask])
+        return replace(self, **out, _deferred=None)  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ files
     def save_npz(self, path: str | os.PathLike[str]) -> None:
@@ -564,17 +544,13 @@ class Trajectory:
             ConfigurationError: ``path`` empty, a folder, or in a missing or unwritable
                 folder (checked before writing).
         """
-        path = check_output_path(path, "path")
-        if not path.endswith(".npz") and not _is_stream(path):
+        path, _, direct = _checked(path, "path", create_parents=False)  # direct: a device, FIFO
+        if not path.endswith(".npz") and not direct:
             path += ".npz"
         arrays = {n: a for n, a in self._arrays().items() if a is not None}
-        meta: dict[str, Any] = {name: np.array(getattr(self, name)) for name in _NPZ_TEXT}
-        meta.update(
-            coordinate_names=np.array(self.coordinate_names, dtype=str),
-            setpoint_times=np.array(self.setpoint_times, dtype=float),
-            control_period=np.array(np.nan if self.control_period is None else self.control_period),
-            nfev=np.array(self.nfev),
-            wall_time=np.array(self.wall_time),
+        meta: dict[str, Any] = {n: np.array(getattr(self, n)) for n in (*_NPZ_TEXT, *_NPZ_META)}
+        meta["control_period"] = np.array(
+            np.nan if self.control_period is None else self.control_period
         )
         with atomic_write(path, "wb", argument="path") as f:
             np.savez_compressed(f, **arrays, **meta)
@@ -662,15 +638,10 @@ class Trajectory:
         (``"rad or m"`` and so on when unknown, e.g. after :meth:`load_npz`)."""
         n, m = self.q.shape[1], self.tau.shape[1]
         kinds = tuple(getattr(getattr(self.controller, "robot", None), "joint_kinds", ()))
-        if len(kinds) == n:
-            angular = [k in ("revolute", "continuous") for k in kinds]
-            pos = ["rad" if a else "m" for a in angular]
-            vel = [f"{p}/s" for p in pos]
-            acc = [f"{p}/s^2" for p in pos]
-            force = ["N m" if a else "N" for a in angular][n - m :]
-        else:
-            pos, vel, acc = ["rad or m"] * n, ["rad/s or m/s"] * n, ["rad/s^2 or m/s^2"] * n
-            force = ["N m or N"] * m
+        ang = [k in ("revolute", "continuous") for k in kinds] if len(kinds) == n else [None] * n
+        pos = [{True: "rad", False: "m", None: "rad or m"}[a] for a in ang]
+        force = [{True: "N m", False: "N", None: "N m or N"}[a] for a in ang][n - m :]
+        vel, acc = ([p.replace(" or ", f"{d} or ") + d for p in pos] for d in ("/s", "/s^2"))
         units = {"q": pos, "q_star": pos, "v": vel, "qdd": acc}
         units.update(dict.fromkeys(("tau", "u", "tau_command", "disturbance"), force))
         units.update(dict.fromkeys(("H_d", "U", "dissipation"), ["J"]))
@@ -690,11 +661,10 @@ class Trajectory:
         for key in signals:
             arr = np.asarray(getattr(self, key))
             dims = TABLE_DIMS.get(key, ("actuated",))
+            joints = {"coordinate": names, "actuated": act}.get(dims[0]) if len(dims) == 1 else None
             for idx in np.ndindex(arr.shape[1:]):  # q[joint], tau[joint]; K[i,j], xi[i]; H_d
-                if dims in (("coordinate",), ("actuated",)):
-                    col = f"{key}[{(names if dims == ('coordinate',) else act)[idx[0]]}]"
-                else:
-                    col = f"{key}[{','.join(map(str, idx))}]" if idx else key
+                index = ",".join(map(str, idx)) if joints is None else joints[idx[0]]
+                col = f"{key}[{index}]" if idx else key
                 cols[col] = arr[(slice(None),) + idx]
                 if key in units:
                     col_units[col] = units[key][idx[0] if idx else 0]
@@ -771,15 +741,14 @@ class Trajectory:
         except ImportError as exc:
             raise ExtraUnavailable("xarray", "xarray", "Trajectory.to_xarray()", exc) from exc
         names, act = self._labels()
-        units = self._signal_units()
-
-        def joined(values: Sequence[str]) -> str:
-            return values[0] if len(set(values)) == 1 else ", ".join(values)
-
+        # one unit a signal: the columns' own, or theirs in coordinate order when they differ
+        units = {
+            k: u[0] if len(set(u)) == 1 else ", ".join(u) for k, u in self._signal_units().items()
+        }
         data: dict[str, Any] = {}
         for key in keys:
             arr = np.array(getattr(self, key), dtype=float)
-            attrs = {"units": joined(units[key])} if key in units else {}
+            attrs = {"units": units[key]} if key in units else {}
             data[key] = xr.Variable(("t", *TABLE_DIMS.get(key, ("actuated",))), arr, attrs=attrs)
         coords: dict[str, Any] = {
             "t": xr.Variable(("t",), np.array(self.t, dtype=float), attrs={"units": "s"}),
@@ -809,15 +778,12 @@ def _settle_time(t: np.ndarray, e: np.ndarray, b: np.ndarray) -> float:
     samples; ``inf`` when the last sample is outside, 0 when no sample is."""
     t_s = t[0]
     for j in range(e.shape[1]):
-        outside = np.flatnonzero(~(e[:, j] <= b[j]))  # NaN counts as outside
-        if outside.size == 0:
-            continue
-        k = int(outside[-1])
-        if k == len(t) - 1:
-            return float("inf")
-        e0, e1 = e[k, j], e[k + 1, j]
-        frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 and math.isfinite(e0) else 1.0
-        t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
+        for k in np.flatnonzero(~(e[:, j] <= b[j]))[-1:]:  # the last sample outside (NaN is)
+            if k == len(t) - 1:
+                return float("inf")
+            e0, e1 = e[k, j], e[k + 1, j]
+            frac = (e0 - b[j]) / (e0 - e1) if e0 != e1 and math.isfinite(e0) else 1.0
+            t_s = max(t_s, t[k] + frac * (t[k + 1] - t[k]))
     return float(t_s - t[0])
 
 
@@ -826,14 +792,15 @@ def check_settling(band: object, absolute: object, reference: object, what: str 
     ``absolute`` finite and > 0, else ``band`` finite and > 0 and ``reference`` one of
     ``"initial"``, ``"peak"``."""
     if absolute is not None:
-        b = np.asarray(absolute, dtype=float)
+        bad = ConfigurationError(f"{what}absolute band must be finite and > 0, got {absolute!r}")
+        try:
+            b = np.asarray(absolute, dtype=float)
+        except (TypeError, ValueError) as exc:  # text, a mapping
+            raise bad from exc
         if np.any(b <= 0) or not np.all(np.isfinite(b)):
-            raise ConfigurationError(
-                f"{what}absolute band must be finite and > 0, got {absolute!r}"
-            )
+            raise bad
         return
-    real = isinstance(band, (int, float, np.integer, np.floating)) and not isinstance(band, bool)
-    if not (real and math.isfinite(cast(float, band)) and cast(float, band) > 0):
+    if not (finite_real(band) and cast(float, band) > 0):
         raise ConfigurationError(f"{what}band must be finite and > 0, got {band!r}")
     if reference not in ("initial", "peak"):
         raise ConfigurationError(f"{what}reference must be 'initial' or 'peak', got {reference!r}")
@@ -847,30 +814,19 @@ def _cuts(t: np.ndarray) -> list[int]:
 
 def _positive(name: str, value: object) -> float:
     """A finite number > 0, else a :class:`~pidpbc_pin.ConfigurationError` naming it."""
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    if not ok or not (math.isfinite(float(value)) and float(value) > 0):  # type: ignore[arg-type]
+    if not (finite_real(value) and cast(float, value) > 0):
         raise ConfigurationError(f"{name} must be a finite number > 0, got {value!r:.40}")
-    return float(value)  # type: ignore[arg-type]
+    return float(cast(float, value))
 
 
-#: Members every file of :meth:`Trajectory.save_npz` holds.
 #: Text members of :meth:`Trajectory.save_npz`, and the value of each a file without it means
 #: (the later ones came with later versions).
 _NPZ_TEXT = {"status": None, "message": None, "robot_name": None, "form": None,
              "plant_name": "", "engine": "pinocchio"}  # fmt: skip
-_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", "status", "message", "robot_name", "form",
-                 "coordinate_names", "setpoint_times", "control_period", "nfev",
-                 "wall_time")  # fmt: skip
-
-
-def _is_stream(path: str) -> bool:
-    """Whether ``path`` names an existing character device, block device or FIFO (followed
-    through symlinks): such a target keeps its name."""
-    try:
-        mode = os.stat(path).st_mode
-    except OSError:
-        return False
-    return stat.S_ISCHR(mode) or stat.S_ISBLK(mode) or stat.S_ISFIFO(mode)
+#: Other members of every file of :meth:`Trajectory.save_npz` (control_period: NaN for None).
+_NPZ_META = ("coordinate_names", "setpoint_times", "nfev", "wall_time", "control_period")
+_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", *(k for k, v in _NPZ_TEXT.items() if v is None),
+                 *_NPZ_META)  # fmt: skip
 
 
 def _check_npz_shapes(
