@@ -43,6 +43,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from . import validation
 from .errors import ConfigurationError, PidPbcError
 
 __all__ = [
@@ -80,17 +81,14 @@ def jsonable(x: object) -> Any:
     Raises:
         TypeError: a value of another type (the message names it).
     """
-    if x is None or isinstance(x, str):
-        return x
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
     if isinstance(x, (float, np.floating)):
-        val = float(x)
-        return val if math.isfinite(val) else None
-    if isinstance(x, np.ndarray):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, (np.ndarray, np.generic)):  # NumPy's bools, integers and strings too
         return jsonable(x.tolist())
+    if x is None or isinstance(x, (str, bool)):
+        return x
+    if isinstance(x, int):
+        return int(x)
     if isinstance(x, Mapping):
         return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -128,13 +126,10 @@ def domain_text(
     return ", ".join(parts)
 
 
-def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
-    if x is None:
-        return "-"
-    text = "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
-    if width is not None and len(text) > width:
-        text = text[: width - 4] + " ...]"
-    return text
+def _fmt_vec(x: np.ndarray | None, width: int = 36) -> str:
+    """``[0.1, -2]`` (``-`` for none), cut to ``width`` characters."""
+    text = "-" if x is None else "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
+    return text if len(text) <= width else text[: width - 4] + " ...]"
 
 
 # ---------------------------------------------------------------------------- rendering
@@ -337,9 +332,7 @@ def check_fields(report: CheckReport) -> None:
     if not isinstance(results, tuple) or not all(isinstance(r, AssumptionResult) for r in results):
         raise _fail(cls, "results", "a tuple of AssumptionResult", results)
     for name in ("samples", "seed"):
-        value = getattr(report, name)
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise _fail(cls, name, "an integer", value)
+        validation.integer(f"{cls}({name}=...)", getattr(report, name))
     names = report.coordinate_names
     if not isinstance(names, tuple) or not all(isinstance(c, str) for c in names):
         raise _fail(cls, "coordinate_names", "a tuple of joint names (str)", names)
@@ -410,9 +403,6 @@ class CheckReport(Result):
                 f"{', '.join(self._required)}; missing {', '.join(missing)}"
             )
 
-    def _title(self) -> str:  # pragma: no cover - every report overrides it
-        return f"Checks for robot {self.robot_name!r}"
-
     def _verdict(self) -> tuple[str, bool, str]:
         """(attribute name, value, verdict line of the footer)."""
         raise NotImplementedError  # pragma: no cover
@@ -467,10 +457,8 @@ class CheckReport(Result):
         ]
 
     def _footer(self) -> list[str]:
-        evidence = evidence_text(
-            self.samples, self.seed, self.coordinate_names, self.domain, limit=6
-        )
-        return [self._verdict()[2], evidence, *self._notes()]
+        line = evidence_text(self.samples, self.seed, self.coordinate_names, self.domain, limit=6)
+        return [self._verdict()[2], line, *self._notes()]
 
     def _table(self) -> Table:
         rows = tuple(
@@ -479,7 +467,7 @@ class CheckReport(Result):
                 "yes" if r.holds else "NO",
                 f"{r.residual:.3g}",
                 f"{r.sense} {r.tolerance:.0e}",
-                _fmt_vec(r.worst_q, 36),
+                _fmt_vec(r.worst_q),
                 r.message,
             )
             for r in self.results
