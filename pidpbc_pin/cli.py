@@ -155,7 +155,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 # ---------------------------------------------------------------------------- helpers
-class _Progress:
+class _Progress(contextlib.AbstractContextManager["_Progress"]):
     """The progress of a simulation as a tqdm bar on stderr, ``progress(t, t_final)`` of
     :func:`~pidpbc_pin.simulate`: shown only when ``enabled`` and stderr is a terminal (logs
     and pipes get no carriage-return noise). Use it as a context manager: the bar's line is
@@ -166,9 +166,6 @@ class _Progress:
         self.enabled = enabled and _stderr_is_a_terminal()
         self._bar: tqdm[None] | None = None
         self._opened = False  # the bar's constructor was entered (it draws the first line)
-
-    def __enter__(self) -> _Progress:
-        return self
 
     def __exit__(self, *exc: object) -> None:
         if self._bar is not None:
@@ -383,11 +380,11 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str) -> list[Path]:
             write(tmp)
         written.append(path)
     try:
-        figures = (("trajectory", plots.plot_trajectory), ("lyapunov", plots.plot_lyapunov))
-        for name, plot in figures:
-            path = out / f"{stem}_{name}.png"
-            plots.save_figure(plot(traj), path)
-            written.append(path)
+        for name, plot in (
+            ("trajectory", plots.plot_trajectory),
+            ("lyapunov", plots.plot_lyapunov),
+        ):
+            written.append(Path(plots.save_figure(plot(traj), out / f"{stem}_{name}.png")))
     except (PidPbcError, ImportError) as exc:
         _warn(f"no plots: {exc}")
     try:
@@ -506,8 +503,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
         return EXIT_OK
-    print(res)
-    print()
+    print(f"{res}\n")
     if isinstance(res, IdaTuningResult):
         print(
             f"simulate: pidpbc simulate ... --method idapbc --seed {res.seed} (it tunes with the "
@@ -692,11 +688,10 @@ def _cmd_equilibria(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The paper's Sec. 6.2 example end to end, on the bundled inclined cart-pendulum."""
     out = _output_dir(args.out)
-    robot = SEC_6_2.robot()
+    sc = SEC_6_2
+    robot, g = sc.robot(), sc.gains
     print("== Assumption report (Romero et al. 2018, A1-A4, A6, A8, A9)")
     print(check_assumptions(robot, samples=args.samples, seed=0))
-    sc = SEC_6_2
-    g = sc.gains
     print(
         f"\n== Sec. 6.2: gains ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}, KP = {g.KP:g}, "
         f"KI = {g.KI:g}, KD = {g.KD:g};"
@@ -710,8 +705,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     for cancel, stem in ((False, "demo_prop4"), (True, "demo_prop3")):
         ctrl = sc.controller(robot, cancel_potential=cancel)
         if not cancel:
-            print()
-            print(ctrl.check_gains(samples=args.samples, domain=dict(sc.operating_range)))
+            print(f"\n{ctrl.check_gains(samples=args.samples, domain=dict(sc.operating_range))}")
         label = "with cancellation (Prop. 3)" if cancel else "without cancellation of V_a (Prop. 4)"
         t0 = time.perf_counter()
         with _Progress(f"simulate {stem}", not args.quiet) as progress:
@@ -746,21 +740,22 @@ def _tolerance(text: str) -> float:
     """argparse type of --tol / --equilibrium-tol: a number in (0, 1)."""
     try:
         value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from exc
+    except ValueError:
+        value = math.nan
     if not 0.0 < value < 1.0:
         raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}")
     return value
 
 
-def _count(default: int, what: str) -> dict[str, Any]:
-    """An integer option, its default in its help."""
-    return {"type": int, "default": default, "help": f"{what} ({default})"}
+def _count(default: float, what: str, kind: type = int) -> dict[str, Any]:
+    """A number option of type ``kind``, its default in its help."""
+    return {"type": kind, "default": default, "help": f"{what} ({default:g})"}
 
 
-def _numbers(metavar: str, what: str, **more: Any) -> dict[str, Any]:
-    """An option of one or more numbers (``more``: further ``add_argument`` keywords)."""
-    return {"nargs": "+", "type": float, "metavar": metavar, "help": what, **more}
+def _option(metavar: Any, what: str, kind: Any = float, **more: Any) -> dict[str, Any]:
+    """An option taking values of type ``kind`` (``more``: further ``add_argument`` keywords,
+    e.g. ``nargs="+"`` for one or more)."""
+    return {"type": kind, "metavar": metavar, "help": what, **more}
 
 
 #: Every argument of the sub-commands, by its first name: ``add_argument``'s keywords (a
@@ -775,10 +770,11 @@ _ARGS: dict[str, dict[str, Any]] = {
         "help": "equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
         "equilibrium nearest to q = 0 (or to --near)",
     },
-    "--near": _numbers(
+    "--near": _option(
         "Q",
         "with --q-star nearest: the guess, n numbers or the unactuated ones (e.g. --near "
         "3.14 0 for a pendulum's upright state)",
+        nargs="+",
     ),
     "--samples": _count(DEFAULT_SAMPLES, "sampled configurations"),
     "--seed": _count(DEFAULT_SEED, "seed of the samples"),
@@ -802,11 +798,9 @@ _ARGS: dict[str, dict[str, Any]] = {
         "action": "store_true",
         "help": f"check every admissible set of actuated joints (at most {MAX_SUBSETS})",
     },
-    "--max-actuated": {
-        "type": int,
-        "metavar": "K",
-        "help": "with --all-actuations: largest number of actuated joints (n - 1)",
-    },
+    "--max-actuated": _option(
+        "K", "with --all-actuations: largest number of actuated joints (n - 1)", int
+    ),
     "--domain": {
         "nargs": "+",
         "metavar": "J=LO:HI",
@@ -825,29 +819,20 @@ _ARGS: dict[str, dict[str, Any]] = {
         "default to 1, KD to 0; 'pidpbc tune' prints such a line); required with "
         "--method pidpbc"
     },
-    "--q0": _numbers("Q", "initial q (default q*)"),
-    "--v0": _numbers("V", "initial qdot (default 0)"),
-    "--t-final": {
-        "type": float,
-        "default": DEFAULT_T_FINAL,
-        "help": f"duration [s] ({DEFAULT_T_FINAL:g})",
-    },
-    "--setpoint": _numbers(
-        "X", "T Q1 .. Qn: new q* from time T [s] on (repeatable)", action="append"
+    "--q0": _option("Q", "initial q (default q*)", nargs="+"),
+    "--v0": _option("V", "initial qdot (default 0)", nargs="+"),
+    "--t-final": _count(DEFAULT_T_FINAL, "duration [s]", float),
+    "--setpoint": _option(
+        "X", "T Q1 .. Qn: new q* from time T [s] on (repeatable)", nargs="+", action="append"
     ),
-    "--filtered": {
-        "nargs": 2,
-        "type": float,
-        "metavar": ("A", "B"),
-        "help": "filtered derivative of eq. (17) [appdif] with constants a, b [1/s]",
-    },
-    "--control-period": {
-        "type": float,
-        "metavar": "DT",
-        "help": "sampled-data control period [s] (default: continuous control)",
-    },
+    "--filtered": _option(
+        ("A", "B"), "filtered derivative of eq. (17) [appdif] with constants a, b [1/s]", nargs=2
+    ),
+    "--control-period": _option(
+        "DT", "sampled-data control period [s] (default: continuous control)"
+    ),
     "--out": {"required": True, "help": "output directory"},
-    "--q-a": _numbers("Q", "q_a* of the list (0)"),
+    "--q-a": _option("Q", "q_a* of the list (0)", nargs="+"),
     "--starts": _count(DEFAULT_STARTS, "starts of the multi-start root find"),
     # -v/-q: the level of the library's log records on stderr (``logging``), and the
     # progress bars (shown on a terminal unless -q)
@@ -980,14 +965,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _interrupted()
 
 
-def _caused_by_interrupt(exc: BaseException) -> bool:
-    seen: set[int] = set()
-    cur: BaseException | None = exc
-    while cur is not None and id(cur) not in seen:
-        if isinstance(cur, KeyboardInterrupt):
+def _caused_by_interrupt(exc: BaseException | None) -> bool:
+    seen: list[BaseException] = []  # exceptions compare by identity
+    while exc is not None and exc not in seen:
+        if isinstance(exc, KeyboardInterrupt):
             return True
-        seen.add(id(cur))
-        cur = cur.__cause__ or cur.__context__
+        seen.append(exc)
+        exc = exc.__cause__ or exc.__context__
     return False
 
 
@@ -1006,16 +990,13 @@ def _run(argv: Sequence[str] | None) -> int:
     except NotInClassError as exc:
         print(f"pidpbc: not in class: {exc}", file=sys.stderr)
         return EXIT_NOT_IN_CLASS
-    except PidPbcError as exc:
-        print(f"pidpbc: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except OSError as exc:
-        if isinstance(exc, BrokenPipeError):
-            # the reader of stdout went away (``pidpbc check ... | head``): stop quietly
-            # (exit status 1, as Python itself uses on a broken pipe: the output is incomplete)
-            with contextlib.suppress(OSError, ValueError):
-                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-            return EXIT_NOT_IN_CLASS
+    except BrokenPipeError:
+        # the reader of stdout went away (``pidpbc check ... | head``): stop quietly
+        # (exit status 1, as Python itself uses on a broken pipe: the output is incomplete)
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_NOT_IN_CLASS
+    except (PidPbcError, OSError) as exc:
         print(f"pidpbc: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
