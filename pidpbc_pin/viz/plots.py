@@ -53,7 +53,6 @@ from ..analysis.region import RegionEstimate
 from ..errors import ConfigurationError
 from ..protocols import FloatArray, IntArray, TrajectoryLike
 from ..robot import Robot
-from ..validation import number
 
 # matplotlib is imported by the first figure drawn
 if TYPE_CHECKING:
@@ -104,16 +103,13 @@ def _panels(
     from matplotlib.axes import Axes
 
     if isinstance(axes, Axes):
-        given: list[object] = [axes]
-    elif isinstance(axes, np.ndarray):
-        given = list(axes.ravel())
-    elif isinstance(axes, Sequence) and not isinstance(axes, (str, bytes)):
-        given = list(axes)
-    else:
+        axes = [axes]
+    if isinstance(axes, (str, bytes)) or not isinstance(axes, (Sequence, np.ndarray)):
         raise ConfigurationError(
             f"{what}: {arg} must be {count} matplotlib Axes (a sequence or an array), got "
             f"{type(axes).__name__} {axes!r:.60}"
         )
+    given: list[Any] = list(axes.ravel() if isinstance(axes, np.ndarray) else axes)
     if len(given) != count:
         raise ConfigurationError(
             f"{what} draws {count} panel{'s' if count != 1 else ''}; {arg} has {len(given)}"
@@ -123,15 +119,9 @@ def _panels(
             raise ConfigurationError(
                 f"{what}: {arg}[{k}] must be a matplotlib Axes, got {type(ax).__name__} {ax!r:.60}"
             )
-        for j in range(k):
-            if given[j] is ax:
-                raise ConfigurationError(
-                    f"{what}: {arg}[{k}] is {arg}[{j}]; each panel needs its own"
-                )
-    out = [ax for ax in given if isinstance(ax, Axes)]
-    root = out[0].figure.figure  # a SubFigure's figure is its root Figure
-    assert root is not None
-    return root, out, False
+        if (j := given.index(ax)) < k:  # Axes compare by identity
+            raise ConfigurationError(f"{what}: {arg}[{k}] is {arg}[{j}]; each panel needs its own")
+    return given[0].figure.figure, given, False  # a SubFigure's figure is its root Figure
 
 
 def _register_notebook_display() -> None:
@@ -176,9 +166,6 @@ class _Layout:
         sub = group if count == 1 else f"{group},{k + 1}"
         return f"${base}_{{{sub}}}$"
 
-    def angular(self, i: int) -> bool:
-        return self.kinds[i] in _ANGULAR
-
 
 def _array(traj: TrajectoryLike, field: str, ndim: int) -> FloatArray | None:
     value = getattr(traj, field, None)
@@ -210,8 +197,7 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
         raise ConfigurationError(
             f"robot must be a pidpbc_pin.Robot or None, got {type(robot).__name__} {robot!r:.60}"
         )
-    q = _array(traj, "q", 2)
-    t = _array(traj, "t", 1)
+    q, t = _array(traj, "q", 2), _array(traj, "t", 1)
     if q is None or t is None:
         raise ConfigurationError("a trajectory needs fields t (N,) and q (N, n)")
     if q.shape[0] != t.shape[0]:
@@ -230,10 +216,9 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
     kinds: tuple[str | None, ...] = (None,) * n
     if robot is not None and len(getattr(robot, "joint_kinds", ())) == n:
         kinds = tuple(robot.joint_kinds)
-    u = next((x for f in ("u", "tau") if (x := _array(traj, f, 2)) is not None), None)
     if robot is not None:
         m = int(robot.m)
-    elif u is not None:
+    elif (u := _array(traj, "u", 2)) is not None or (u := _array(traj, "tau", 2)) is not None:
         m = u.shape[1]
     else:
         raise ConfigurationError(
@@ -247,14 +232,14 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
 def _unit(layout: _Layout, i: int, angles: str, field: str) -> tuple[str, float]:
     """Unit and scale of coordinate i's position (``field="q"``), velocity (``"v"``) or
     generalised force (``"u"``); none when the joint kind is not known."""
-    angular, per = layout.angular(i), "/s" if field == "v" else ""
     if layout.kinds[i] is None:
         return "", 1.0
+    angular, per = layout.kinds[i] in _ANGULAR, "/s" if field == "v" else ""
     if field == "u":
         return ("[N m]" if angular else "[N]"), 1.0
-    if angular:
-        return (f"[deg{per}]", _DEG) if angles == "deg" else (f"[rad{per}]", 1.0)
-    return f"[m{per}]", 1.0
+    if angular and angles == "deg":
+        return f"[deg{per}]", _DEG
+    return f"[{'rad' if angular else 'm'}{per}]", 1.0
 
 
 def _check_angles(angles: str) -> None:
@@ -268,6 +253,11 @@ class _Item:
     label: str | None
     color: str | tuple[float, ...] | None
 
+    @property
+    def t(self) -> FloatArray:
+        """The sample times [s]."""
+        return np.asarray(self.traj.t, dtype=float)
+
 
 def _items(
     trajs: Sequence[TrajectoryLike], labels: Sequence[str] | None, robot: Robot | None = None
@@ -279,19 +269,17 @@ def _items(
     trajs = list(trajs)
     if not trajs:
         raise ConfigurationError("no trajectory to plot")
-    if labels is not None and (
-        isinstance(labels, (str, bytes)) or not isinstance(labels, Sequence)
-    ):
-        raise ConfigurationError(
-            f"labels must be None or a sequence of strings, got {type(labels).__name__} "
-            f"{labels!r:.60}"
-        )
-    if labels is not None and len(labels) != len(trajs):
-        raise ConfigurationError(f"{len(labels)} labels for {len(trajs)} trajectories")
+    if labels is not None:
+        if isinstance(labels, (str, bytes)) or not isinstance(labels, Sequence):
+            raise ConfigurationError(
+                f"labels must be None or a sequence of strings, got {type(labels).__name__} "
+                f"{labels!r:.60}"
+            )
+        if len(labels) != len(trajs):
+            raise ConfigurationError(f"{len(labels)} labels for {len(trajs)} trajectories")
     layout = _layout(trajs[0], robot)
     for k, tr in enumerate(trajs[1:], start=1):
-        other = _layout(tr, robot)
-        if (other.s, other.m) != (layout.s, layout.m):
+        if ((other := _layout(tr, robot)).s, other.m) != (layout.s, layout.m):
             raise ConfigurationError(
                 f"trajectory {k} has (s, m) = ({other.s}, {other.m}); expected "
                 f"({layout.s}, {layout.m}) like trajectory 0"
@@ -304,8 +292,7 @@ def _items(
     cmap = colormaps["viridis" if count > 10 else "tab10"]
     colors = [cmap(k / (count - 1)) if count > 10 else cmap(k) for k in range(count)]
     names = [str(lb) for lb in labels] if labels is not None else [f"#{k}" for k in range(count)]
-    for k, tr in enumerate(trajs):
-        status = getattr(tr, "status", "success")
+    for k, status in enumerate(getattr(tr, "status", "success") for tr in trajs):
         if isinstance(status, str) and status != "success":
             names[k] += f" ({status})"
     return [_Item(tr, lb, c) for tr, lb, c in zip(trajs, names, colors, strict=False)], layout
@@ -324,15 +311,11 @@ def _draw_setpoints(ax: Axes, items: list[_Item], i: int, scale: float) -> None:
     stars = [(it, qs) for it in items if (qs := _array(it.traj, "q_star", 2)) is not None]
     if not stars:
         return
-    first = stars[0][1]
-    shared = all(
-        np.array_equal(qs, first)
-        and np.array_equal(np.asarray(it.traj.t), np.asarray(stars[0][0].traj.t))
-        for it, qs in stars
-    )
+    t0, first = stars[0][0].t, stars[0][1]
+    shared = all(np.array_equal(qs, first) and np.array_equal(it.traj.t, t0) for it, qs in stars)
     for it, qs in stars[:1] if shared else stars:
         ax.plot(
-            np.asarray(it.traj.t, dtype=float),
+            it.t,
             qs[:, i] * scale,
             linestyle="--",
             linewidth=1.0,
@@ -343,23 +326,12 @@ def _draw_setpoints(ax: Axes, items: list[_Item], i: int, scale: float) -> None:
         )
 
 
-def _finish(
-    axes: Sequence[Axes],
-    items: list[_Item],
-    title: str | None,
-    fig: FigureBase,
-    legend: bool = True,
-    own: bool = True,
-) -> None:
-    """Grid, t label, legend of a sweep (:func:`_legend`) and title."""
+def _grid(axes: Sequence[Axes]) -> None:
+    """A light grid in each axes, no margin on t, the t label under the last."""
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.margins(x=0)
     axes[-1].set_xlabel("t [s]")
-    if legend and len(items) > 1:
-        _legend(fig, axes[0], len(items), own)
-    if title:
-        fig.suptitle(title)
 
 
 def _legend(fig: FigureBase, ax: Axes, count: int, own: bool, below: bool = False) -> None:
@@ -372,7 +344,6 @@ def _legend(fig: FigureBase, ax: Axes, count: int, own: bool, below: bool = Fals
         return
     fig.legend(
         handles=lines[:count],
-        labels=[h.get_label() for h in lines[:count]],
         loc="outside lower center" if below else "outside upper center",
         ncols=min(count, 6),
         fontsize="small",
@@ -390,13 +361,8 @@ def _draw_coordinates(
         unit, scale = _unit(layout, i, angles, field)
         symbol = layout.symbol(i, base)
         for it in items:
-            ax.plot(
-                np.asarray(it.traj.t, dtype=float),
-                _required(it.traj, field, 2)[:, i] * scale,
-                color=it.color,
-                label=it.label or symbol,
-                gid=f"{field}[{i}]",
-            )
+            x = _required(it.traj, field, 2)[:, i] * scale
+            ax.plot(it.t, x, color=it.color, label=it.label or symbol, gid=f"{field}[{i}]")
         if field == "q":
             _draw_setpoints(ax, items, i, scale)
         ax.set_ylabel(f"{symbol} {layout.names[i]} {unit}".rstrip())
@@ -429,7 +395,7 @@ def _draw_motion(
     _draw_coordinates(groups[1], items, layout, angles, "v")
     _draw_input(groups[2], items, layout, show_tau)
     for group in groups:
-        _finish(group, items, None, group[0].figure or groups[0][0].figure, legend=False)
+        _grid(group)
 
 
 def _gain_series(traj: TrajectoryLike, m: int) -> tuple[FloatArray, str]:
@@ -458,43 +424,29 @@ def _draw_input(axes: Sequence[Axes], items: list[_Item], layout: _Layout, show_
     """One axes per actuated coordinate: u_j (tau_j for a controller that records no u,
     and also tau_j dotted with ``show_tau``), then K(q_u) or det K(q_u) when recorded."""
     no_u = all(_array(it.traj, "u", 2) is None for it in items)
-    for j in range(layout.m):
-        ax = axes[j]
-        i = layout.s + j
+    for j, ax in enumerate(axes[: layout.m]):
         sub = "" if layout.m == 1 else f"_{{{j + 1}}}"
+        u_sym, tau_sym = f"$u{sub}$", rf"$\tau{sub}$"
         for it in items:
-            t = np.asarray(it.traj.t, dtype=float)
             u, tau = _array(it.traj, "u", 2), _array(it.traj, "tau", 2)
-            x, name = (u, "u") if u is not None else (tau, "tau")
+            x, name, symbol = (u, "u", u_sym) if u is not None else (tau, "tau", tau_sym)
             if x is None:
                 raise ConfigurationError("the trajectory has neither u nor tau")
-            symbol = f"$u{sub}$" if u is not None else rf"$\tau{sub}$"
-            ax.plot(t, x[:, j], color=it.color, label=it.label or symbol, gid=f"{name}[{j}]")
+            ax.plot(it.t, x[:, j], color=it.color, label=it.label or symbol, gid=f"{name}[{j}]")
             if show_tau and u is not None and tau is not None:
-                ax.plot(
-                    t,
-                    tau[:, j],
-                    linestyle=":",
-                    color=it.color,
-                    label=rf"$\tau{sub}$" + (f" {it.label}" if it.label else ""),
-                    gid=f"tau[{j}]",
-                )
-        sym = rf"$\tau{sub}$" if no_u else f"$u{sub}$"
-        ax.set_ylabel(f"{sym} {layout.names[i]} {_unit(layout, i, 'rad', 'u')[0]}".rstrip())
+                label = f"{tau_sym} {it.label}" if it.label else tau_sym
+                ax.plot(it.t, tau[:, j], ":", color=it.color, label=label, gid=f"tau[{j}]")
+        i = layout.s + j
+        unit = _unit(layout, i, "rad", "u")[0]
+        ax.set_ylabel(f"{tau_sym if no_u else u_sym} {layout.names[i]} {unit}".rstrip())
         if show_tau:
             ax.legend(fontsize="small")
-    if not any(_has_gain(it.traj) for it in items):
-        axes[0].set_title("input")
-        return
-    ax = axes[-1]
-    ylabel = "$K(q_u)$"
-    for it in items:
-        if _has_gain(it.traj):
-            series, ylabel = _gain_series(it.traj, layout.m)
-            t = np.asarray(it.traj.t, dtype=float)
-            ax.plot(t, series, color=it.color, label=it.label or ylabel, gid="K")
-    ax.set_ylabel(ylabel)
-    axes[0].set_title("input and nonlinear gain")
+    gains = [it for it in items if _has_gain(it.traj)]
+    axes[0].set_title("input and nonlinear gain" if gains else "input")
+    for it in gains:
+        series, ylabel = _gain_series(it.traj, layout.m)
+        axes[-1].plot(it.t, series, color=it.color, label=it.label or ylabel, gid="K")
+        axes[-1].set_ylabel(ylabel)
 
 
 def _rises(
@@ -505,14 +457,13 @@ def _rises(
 
     Steps across a set-point switch are skipped: H_d and U are functions of q* and jump there.
     """
-    finite = np.isfinite(x)
-    tol = atol + rtol * (float(np.max(np.abs(x[finite]))) if np.any(finite) else 0.0)
+    tol = atol + rtol * float(np.max(np.abs(x[np.isfinite(x)]), initial=0.0))
     dx = np.diff(x)
     valid = np.isfinite(dx)
     valid[switches[switches < dx.size]] = False
     rising = np.flatnonzero(valid & (dx > tol))
     if rising.size == 0:
-        rise = max(float(np.max(dx[valid])) if np.any(valid) else 0.0, 0.0)
+        rise = float(np.max(dx[valid], initial=0.0))
         return rising, f"{who} non-increasing (largest rise {rise:.2g} <= tolerance {tol:.2g})"
     k = rising[np.argmax(dx[rising])]
     return rising, (
@@ -549,13 +500,14 @@ def _lyapunov_series(traj: TrajectoryLike) -> list[tuple[str, FloatArray, str, s
 
 
 def _draw_lyapunov(
-    ax: Axes, items: list[_Item], rtol: float, atol: float, annotate: bool = True
+    ax: Axes, items: list[_Item], rtol: float = 1e-6, atol: float = 1e-9, sweep: bool = False
 ) -> None:
+    """H_d and U (or V) of each trajectory, their rises marked, the set-point switches dotted;
+    the verdict of :func:`_rises` annotated, but on a sweep (whose legend has two columns)."""
     notes = []
     only_v = True
     for it in items:
-        t = np.asarray(it.traj.t, dtype=float)
-        switches = _switch_indices(it.traj)
+        t, switches = it.t, _switch_indices(it.traj)
         for field, x, style, symbol in _lyapunov_series(it.traj):
             only_v = only_v and field == "V"
             label = symbol if it.label is None else f"{symbol} {it.label}"
@@ -568,8 +520,7 @@ def _draw_lyapunov(
                 ax.plot(t[rising + 1], x[rising + 1], "rx", **marks)
         for k in switches:
             ax.axvline(t[k + 1], color="0.5", linestyle=":", linewidth=1.0, gid="switch")
-    if annotate and notes:
-        bad = any("INCREASES" in n for n in notes)
+    if notes and not sweep:
         ax.text(
             0.99,
             0.97,
@@ -578,7 +529,7 @@ def _draw_lyapunov(
             ha="right",
             va="top",
             fontsize="small",
-            color="red" if bad else "green",
+            color="red" if any("INCREASES" in n for n in notes) else "green",
             bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"},
             gid="lyapunov-check",
         )
@@ -588,8 +539,7 @@ def _draw_lyapunov(
     else:
         ax.set_ylabel("$H_d$, $U$ [J]")
         ax.set_title(r"Lyapunov function: $\dot H_d = -\|y_d\|^2_{K_P} \leq 0$")
-    if len(items) == 1:
-        ax.legend(loc="best", fontsize="small")
+    ax.legend(fontsize="small", ncols=2 if sweep else 1)
 
 
 # --------------------------------------------------------------------------- public API
@@ -621,7 +571,7 @@ def plot_positions(
     Raises:
         ConfigurationError: a bad trajectory or unit, or ``axes`` not n distinct Axes.
     """
-    return _plot_coordinates(traj, "q", angles, title, robot, axes, "plot_positions")
+    return _plot("plot_positions", "positions", [traj], None, robot, axes, title, 1.0, angles)
 
 
 def plot_velocities(
@@ -649,24 +599,51 @@ def plot_velocities(
     Raises:
         ConfigurationError: a bad trajectory or unit, or ``axes`` not n distinct Axes.
     """
-    return _plot_coordinates(traj, "v", angles, title, robot, axes, "plot_velocities")
+    return _plot("plot_velocities", "velocities", [traj], None, robot, axes, title, 1.0, angles)
 
 
-def _plot_coordinates(
-    traj: TrajectoryLike,
-    field: str,
-    angles: str,
-    title: str | None,
+def _plot(
+    what: str,
+    quantity: str,
+    trajs: Sequence[TrajectoryLike],
+    labels: Sequence[str] | None,
     robot: Robot | None,
     axes: object,
-    what: str,
+    title: str | None,
+    margin: float,
+    angles: str = "rad",
+    show_tau: bool = False,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
 ) -> Figure:
-    """:func:`plot_positions` (``field="q"``) or :func:`plot_velocities` (``"v"``)."""
+    """The function ``what`` (a one-quantity plot, or :func:`plot_sweep` of one quantity):
+    ``quantity`` (of :data:`_QUANTITIES`) of ``trajs`` on stacked axes, the caller's ``axes``
+    or those of a new Figure 7 in wide and ``margin`` + 1.8 in a row tall (n rows for the
+    positions or velocities, m + 1 for the input, 2 for the Lyapunov functions), then a
+    sweep's legend (:func:`_legend`) and the title."""
     _check_angles(angles)
-    items, layout = _items([traj], None, robot)
-    fig, axs, own = _panels(axes, layout.n, what, (7.0, 1.0 + 1.8 * layout.n))
-    _draw_coordinates(axs, items, layout, angles, field)
-    _finish(axs, items, title, fig, own=own)
+    items, layout = _items(trajs, labels, robot)
+    if what == "plot_lyapunov" and not _lyapunov_series(items[0].traj):
+        raise ConfigurationError(
+            "the trajectory has neither H_d nor U, and its controller no lyapunov(q, v)"
+        )
+    n, m = layout.n, layout.m
+    count = {"positions": n, "velocities": n, "lyapunov": 1}.get(quantity)
+    rows = {"positions": n, "velocities": n, "input": m + 1}.get(quantity, 2)
+    arg = "ax" if what == "plot_lyapunov" else "axes"
+    size = (7.0, margin + 1.8 * rows)
+    fig, axs, own = _panels(axes, count or _input_panels(items, layout), what, size, arg)
+    if quantity == "input":
+        _draw_input(axs, items, layout, show_tau)
+    elif quantity == "lyapunov":
+        _draw_lyapunov(axs[0], items, rtol, atol, sweep=what == "plot_sweep")
+    else:
+        _draw_coordinates(axs, items, layout, angles, "q" if quantity == "positions" else "v")
+    _grid(axs)
+    if quantity != "lyapunov" and len(items) > 1:
+        _legend(fig, axs[0], len(items), own)
+    if title:
+        fig.suptitle(title)
     return fig
 
 
@@ -701,12 +678,7 @@ def plot_input(
     Raises:
         ConfigurationError: a bad trajectory, or ``axes`` of the wrong count.
     """
-    items, layout = _items([traj], None, robot)
-    count = _input_panels(items, layout)
-    fig, axs, own = _panels(axes, count, "plot_input", (7.0, 1.0 + 1.8 * (layout.m + 1)))
-    _draw_input(axs, items, layout, show_tau)
-    _finish(axs, items, title, fig, own=own)
-    return fig
+    return _plot("plot_input", "input", [traj], None, robot, axes, title, 1.0, show_tau=show_tau)
 
 
 def plot_lyapunov(
@@ -743,17 +715,12 @@ def plot_lyapunov(
     Raises:
         ConfigurationError: no Lyapunov-type signal, a bad tolerance, or ``ax`` not Axes.
     """
-    rtol = number("rtol", rtol, low=0.0)
-    atol = number("atol", atol, low=0.0)
-    items, _ = _items([traj], None, robot)
-    if not _lyapunov_series(traj):
-        raise ConfigurationError(
-            "the trajectory has neither H_d nor U, and its controller no lyapunov(q, v)"
-        )
-    fig, axs, own = _panels(ax, 1, "plot_lyapunov", (7.0, 3.6), arg="ax")
-    _draw_lyapunov(axs[0], items, rtol, atol)
-    _finish(axs, items, title, fig, own=own)
-    return fig
+    rtol = validation.number("rtol", rtol, low=0.0)
+    atol = validation.number("atol", atol, low=0.0)
+    # 3.6 in tall: no margin
+    return _plot(
+        "plot_lyapunov", "lyapunov", [traj], None, robot, ax, title, 0.0, rtol=rtol, atol=atol
+    )
 
 
 def plot_trajectory(
@@ -793,7 +760,7 @@ def plot_trajectory(
     size = (4.2 * len(counts), 1.0 + 1.7 * max(layout.n, layout.m + 1))
     fig, groups = _columns(axes, counts, "plot_trajectory", size)
     if has_lyap:
-        _draw_lyapunov(groups[3][0], items, 1e-6, 1e-9)
+        _draw_lyapunov(groups[3][0], items)
     _draw_motion(groups, items, layout, angles, show_tau)
     name = getattr(traj, "robot_name", None) if axes is None else None
     if title or name:
@@ -842,30 +809,16 @@ def plot_sweep(
         raise ConfigurationError(
             f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}"
         )
+    if quantity != "all":
+        return _plot("plot_sweep", quantity, trajs, labels, robot, axes, title, 1.4, angles)
     items, layout = _items(trajs, labels, robot)
-    own = axes is None
-    inputs = _input_panels(items, layout)
-    if quantity == "all":
-        size = (12.6, 1.4 + 1.7 * max(layout.n, layout.m + 1))
-        fig, groups = _columns(axes, [layout.n, layout.n, inputs], "plot_sweep", size)
-        _draw_motion(groups, items, layout, angles, False)
-        _legend(fig, groups[0][0], len(items), own, below=bool(title))
-        if title:
-            fig.suptitle(title)
-        return fig
-    rows = {"positions": layout.n, "velocities": layout.n, "input": layout.m + 1}.get(quantity, 2)
-    count = {"positions": layout.n, "velocities": layout.n, "lyapunov": 1}.get(quantity, inputs)
-    fig, axs, own = _panels(axes, count, "plot_sweep", (7.0, 1.4 + 1.8 * rows))
-    if quantity in ("positions", "velocities"):
-        _draw_coordinates(axs, items, layout, angles, "q" if quantity == "positions" else "v")
-    elif quantity == "input":
-        _draw_input(axs, items, layout, False)
-    else:
-        _draw_lyapunov(axs[0], items, 1e-6, 1e-9, annotate=False)
-        axs[0].legend(fontsize="small", ncols=2)
-        _finish(axs, items, title, fig, legend=False, own=own)
-        return fig
-    _finish(axs, items, title, fig, own=own)
+    counts = [layout.n, layout.n, _input_panels(items, layout)]
+    size = (12.6, 1.4 + 1.7 * max(layout.n, layout.m + 1))
+    fig, groups = _columns(axes, counts, "plot_sweep", size)
+    _draw_motion(groups, items, layout, angles, False)
+    _legend(fig, groups[0][0], len(items), axes is None, below=bool(title))
+    if title:
+        fig.suptitle(title)
     return fig
 
 
@@ -953,12 +906,11 @@ def _region_slice(
     coordinates at q*): the axis values and the membership (bool array)."""
     idx = [list(basin.coordinate_names).index(a) for a in basin.axes]
     spans = [np.linspace(v.min(), v.max(), resolution) for v in basin.values]
-    mesh = np.meshgrid(*spans, indexing="ij")
-    inside = np.zeros(mesh[0].shape, dtype=bool)
+    inside = np.zeros([resolution] * len(spans), dtype=bool)
     q = np.array(basin.q_star, dtype=float)
     for k in np.ndindex(inside.shape):
-        q[idx] = [m[k] for m in mesh]
-        inside[k] = region.contains(q, np.zeros_like(q))
+        q[idx] = [span[j] for span, j in zip(spans, k, strict=True)]
+        inside[k] = region.contains(q)  # at rest
     return spans, inside
 
 
@@ -992,6 +944,7 @@ def _draw_basin(
     resolution: int,
 ) -> None:
     """:func:`plot_basin` over one coordinate (a row of markers a map) or two."""
+    ax.set_xlabel(basin.axes[0])
     if len(basin.axes) == 1:
         maps = [basin, *others]
         for row, bm in enumerate(maps):
@@ -1010,12 +963,9 @@ def _draw_basin(
             )
         ax.set_yticks(range(len(maps)), labels)
         ax.set_ylim(-0.6, len(maps) - 0.4)
-        ax.set_xlabel(basin.axes[0])
         return
-    X, Y = basin.values
-    grid = basin.grid()
-    xx, yy = np.meshgrid(X, Y, indexing="ij")
-    _scatter_outcomes(ax, grid, xx, yy, prefix=labels[0])
+    xx, yy = np.meshgrid(*basin.values, indexing="ij")
+    _scatter_outcomes(ax, basin.grid(), xx, yy, prefix=labels[0])
     for j, other in enumerate(others):
         colour = _OTHER_COLOURS[j % len(_OTHER_COLOURS)]
         ox, oy = np.meshgrid(*other.values, indexing="ij")
@@ -1037,7 +987,6 @@ def _draw_basin(
         ax.plot(
             [], [], "k--", label=f"certified region at rest ({inside.mean():.0%} of this slice)"
         )
-    ax.set_xlabel(basin.axes[0])
     ax.set_ylabel(basin.axes[1])
 
 
@@ -1078,7 +1027,6 @@ def plot_basin(
     _check_basin(basin, "basin")
     if not isinstance(others, (list, tuple)):
         raise ConfigurationError(f"others must be a list of BasinMap, got {others!r:.60}")
-    others = list(others)
     for i, other in enumerate(others):
         _check_basin(other, f"others[{i}]")
         if other.axes != basin.axes:
@@ -1087,28 +1035,19 @@ def plot_basin(
             )
     if region is not None and not callable(getattr(region, "contains", None)):
         raise ConfigurationError(f"region must be a RegionEstimate, got {region!r:.60}")
-    if (
-        isinstance(resolution, bool)
-        or not isinstance(resolution, (int, np.integer))
-        or not (2 <= resolution <= 400)
-    ):
+    if not 2 <= validation.integer("resolution", resolution) <= 400:
         raise ConfigurationError(f"resolution must be an integer in [2, 400], got {resolution!r}")
     names = [basin.controller] + [o.controller for o in others]
     if labels is not None:
-        if (
-            not isinstance(labels, (list, tuple))
-            or len(labels) != len(names)
-            or not all(isinstance(x, str) for x in labels)
-        ):
+        ok = isinstance(labels, (list, tuple)) and len(labels) == len(names)
+        if not ok or not all(isinstance(x, str) for x in labels):
             raise ConfigurationError(
                 f"labels must be {len(names)} strings (basin, then each of others), got "
                 f"{labels!r:.80}"
             )
         names = list(labels)
-    if ax is not None and not (callable(getattr(ax, "scatter", None)) and hasattr(ax, "figure")):
-        raise ConfigurationError(f"ax must be matplotlib Axes or None, got {ax!r:.60}")
-    if ax is None:
-        ax = _figure(6.4, 5.4 if len(basin.axes) == 2 else 2.4 + 0.5 * len(names)).add_subplot()
+    size = (6.4, 5.4 if len(basin.axes) == 2 else 2.4 + 0.5 * len(names))
+    ax = _panels(ax, 1, "plot_basin", size, arg="ax")[1][0]
     _draw_basin(ax, basin, others, names, region, int(resolution))
     ax.set_title(
         f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}",
