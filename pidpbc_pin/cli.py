@@ -170,7 +170,6 @@ class _Progress(contextlib.AbstractContextManager["_Progress"]):
     def __exit__(self, *exc: object) -> None:
         if self._bar is not None:
             self._bar.close()
-            self._bar = None
         elif self._opened:  # Ctrl-C inside tqdm's constructor, after its first draw
             sys.stderr.write("\n")
             sys.stderr.flush()
@@ -205,11 +204,6 @@ def _terminal_size() -> dict[str, int]:
     except (AttributeError, OSError, ValueError):
         columns, rows = 0, 0
     return {"ncols": columns or TERMINAL_SIZE[0], "nrows": rows or TERMINAL_SIZE[1]}
-
-
-def _progress(args: argparse.Namespace) -> bool:
-    """``progress=`` of the library's long calls: on, unless -q, when stderr is a terminal."""
-    return not args.quiet and _stderr_is_a_terminal()
 
 
 class _Handler(logging.Handler):
@@ -320,7 +314,6 @@ def _q_star(
     ``--near`` takes n numbers, or the s unactuated ones (q_a* = 0), and only goes with
     ``--q-star nearest``.
     """
-    n = robot.n
     if len(values) == 1 and values[0].strip().lower() == "nearest":
         return "nearest", None if near is None else _guess(near, robot)
     if near is not None:
@@ -332,14 +325,14 @@ def _q_star(
         numbers = [float(v) for v in values]
     except ValueError as exc:
         raise _Usage(
-            f"--q-star expects {n} numbers or the word 'nearest', got {' '.join(values)!r}"
+            f"--q-star expects {robot.n} numbers or the word 'nearest', got {' '.join(values)!r}"
         ) from exc
-    return _vector(numbers, n, "--q-star"), None
+    return _vector(numbers, robot.n, "--q-star"), None
 
 
 def _guess(near: Sequence[float], robot: Robot) -> np.ndarray:
     """``--near``: n numbers, or s numbers completed with q_a = 0."""
-    if len(near) == robot.s and robot.s != robot.n:
+    if len(near) == robot.s:
         return np.concatenate([np.asarray(near, dtype=float), np.zeros(robot.m)])
     if len(near) != robot.n:
         raise _Usage(
@@ -386,24 +379,19 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str) -> list[Path]:
         ):
             written.append(Path(plots.save_figure(plot(traj), out / f"{stem}_{name}.png")))
     except (PidPbcError, ImportError) as exc:
-        _warn(f"no plots: {exc}")
+        _log.warning("no plots: %s", exc)  # pidpbc: warning: ... on stderr; -qq hides it
     try:
         path = out / f"{stem}.html"
         viz_meshcat.save_html(traj, path)
         written.append(path)
     except (PidPbcError, ImportError) as exc:
-        _warn(f"no HTML animation: {_one_line(exc)}")
+        _log.warning("no HTML animation: %s", _one_line(exc))
     return written
 
 
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text if len(text) <= MESSAGE_WIDTH else text[: MESSAGE_WIDTH - 3] + "..."
-
-
-def _warn(message: str) -> None:
-    """``pidpbc: warning: message`` on stderr (the log record of the command; -qq hides it)."""
-    _log.warning("%s", message)
 
 
 def _summary(traj: Trajectory) -> str:
@@ -510,10 +498,9 @@ def _cmd_tune(args: argparse.Namespace) -> int:
             "objective region)"
         )
         return EXIT_OK
-    lo, hi = res.domain
     box = " ".join(
         f"{c}={float(a)!r}:{float(b)!r}"
-        for c, a, b in zip(robot.coordinate_names, lo, hi, strict=True)
+        for c, a, b in zip(robot.coordinate_names, *res.domain, strict=True)
     )
     if res.domain_search is not None:
         print(f"domain used (found, none given): --domain {box}")
@@ -548,7 +535,8 @@ def _tuned(
         samples=getattr(args, "samples", DEFAULT_SAMPLES),
         seed=args.seed,
         maxiter=getattr(args, "maxiter", DEFAULT_MAXITER),
-        progress=_progress(args) and not ida,  # the IDA-PBC's search counts no steps
+        # a bar unless -q, on a terminal; the IDA-PBC's search counts no steps
+        progress=not (args.quiet or ida) and _stderr_is_a_terminal(),
         method=args.method,
     )
 
@@ -630,7 +618,7 @@ def _pidpbc(args: argparse.Namespace, robot: Robot, gains: Gains, note: Any) -> 
         )
     for w in caught:  # the gains' warning on one line of stderr; any other as Python shows it
         if issubclass(w.category, GainWarning):
-            _warn(" ".join(str(w.message).split()))
+            _log.warning("%s", " ".join(str(w.message).split()))
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if isinstance(q_star, str):
@@ -955,17 +943,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; returns the exit code (0, 1, 2, or 130 after Ctrl-C)."""
     try:
         return _run(argv)
-    except KeyboardInterrupt:
-        return _interrupted()
-    except SystemError as exc:
+    except (KeyboardInterrupt, SystemError) as exc:
         # Ctrl-C inside compiled code (the Numba torque kernel) surfaces as a SystemError
         # ("returned a result with an exception set") caused by the KeyboardInterrupt
         if not _caused_by_interrupt(exc):
             raise
-        return _interrupted()
+        # a progress bar's line was ended by its context manager on the way out
+        print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 def _caused_by_interrupt(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is a KeyboardInterrupt or was raised by one (its cause or context)."""
     seen: list[BaseException] = []  # exceptions compare by identity
     while exc is not None and exc not in seen:
         if isinstance(exc, KeyboardInterrupt):
@@ -975,15 +964,8 @@ def _caused_by_interrupt(exc: BaseException | None) -> bool:
     return False
 
 
-def _interrupted() -> int:
-    # a progress bar's line was ended by its context manager on the way out
-    print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
-    return EXIT_INTERRUPTED
-
-
 def _run(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         with _logging(args):
             return int(args.func(args))

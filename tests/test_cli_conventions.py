@@ -223,7 +223,7 @@ def test_verbose_shows_the_library_records(capsys):
 
 def test_warnings_show_by_default_and_double_quiet_hides_them(capsys, monkeypatch):
     def command(args):
-        cli._warn("no plots: a reason")
+        cli._log.warning("no plots: a reason")  # a warning of the command
         return cli.EXIT_OK
 
     monkeypatch.setattr(cli, "_cmd_check", command)
