@@ -21,11 +21,11 @@ library logs, it never prints.
 from __future__ import annotations
 
 import contextlib
-import contextvars
 import functools
 import logging
 import time
 from collections.abc import Callable, Iterator
+from contextvars import ContextVar
 from typing import ParamSpec, Protocol, TypeVar
 
 from . import validation
@@ -46,9 +46,7 @@ class Bar(Protocol):
     def close(self) -> None: ...
 
 
-_CURRENT: contextvars.ContextVar[Bar | None] = contextvars.ContextVar(
-    "pidpbc_pin_progress", default=None
-)
+_CURRENT: ContextVar[Bar | None] = ContextVar("pidpbc_pin_progress", default=None)
 
 
 def make_bar(desc: str, total: int | None, unit: str) -> Bar:

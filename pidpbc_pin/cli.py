@@ -55,7 +55,7 @@ from typing import TYPE_CHECKING, Any, Literal, NoReturn
 
 import numpy as np
 
-from . import __version__, models
+from . import __version__, errors, models
 from ._files import atomic_path
 from .analysis import tuning
 from .analysis.actuations import find_actuations
@@ -63,15 +63,8 @@ from .analysis.equilibria import equilibria, nearest_equilibrium
 from .analysis.tune_ida import IdaTuningResult
 from .assumptions import check_assumptions
 from .controller import PIDPBC, Gains
-from .errors import (
-    ActuationError,
-    GainError,
-    GainWarning,
-    NotInClassError,
-    PidPbcError,
-    full_precision,
-)
 from .errors import UsageError as _Usage
+from .errors import full_precision
 from .ida import IDAPBC
 from .ida.verdict import ida_verdict
 from .reports import jsonable
@@ -378,13 +371,13 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str) -> list[Path]:
             ("lyapunov", plots.plot_lyapunov),
         ):
             written.append(Path(plots.save_figure(plot(traj), out / f"{stem}_{name}.png")))
-    except (PidPbcError, ImportError) as exc:
+    except (errors.PidPbcError, ImportError) as exc:
         _log.warning("no plots: %s", exc)  # pidpbc: warning: ... on stderr; -qq hides it
     try:
         path = out / f"{stem}.html"
         viz_meshcat.save_html(traj, path)
         written.append(path)
-    except (PidPbcError, ImportError) as exc:
+    except (errors.PidPbcError, ImportError) as exc:
         _log.warning("no HTML animation: %s", _one_line(exc))
     return written
 
@@ -453,7 +446,7 @@ def _any_actuation(urdf: str, inertia_check: str) -> Robot:
     first movable joint actuated (``find_actuations`` tries every set from it)."""
     try:
         return Robot.from_urdf(urdf, inertia_check=inertia_check)
-    except ActuationError as exc:
+    except errors.ActuationError as exc:
         if len(exc.valid_joints) < 2:
             raise
         return Robot.from_urdf(urdf, [exc.valid_joints[0]], inertia_check=inertia_check)
@@ -483,7 +476,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     q_star = _resolved_q_star(args, robot)
     try:
         res = _tuned(args, robot, q_star)
-    except GainError as exc:
+    except errors.GainError as exc:
         print(f"pidpbc: no gains: {exc}", file=sys.stderr)
         return EXIT_NOT_IN_CLASS
     if res is None:
@@ -604,7 +597,7 @@ def _pidpbc(args: argparse.Namespace, robot: Robot, gains: Gains, note: Any) -> 
     q_star, guess = _q_star(args.q_star, robot, args.near)
     kw: dict[str, Any] = {"derivative_filter": tuple(args.filtered)} if args.filtered else {}
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", GainWarning)
+        warnings.simplefilter("always", errors.GainWarning)
         ctrl = PIDPBC(
             robot,
             gains,
@@ -617,7 +610,7 @@ def _pidpbc(args: argparse.Namespace, robot: Robot, gains: Gains, note: Any) -> 
             **kw,
         )
     for w in caught:  # the gains' warning on one line of stderr; any other as Python shows it
-        if issubclass(w.category, GainWarning):
+        if issubclass(w.category, errors.GainWarning):
             _log.warning("%s", " ".join(str(w.message).split()))
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
@@ -746,6 +739,11 @@ def _option(metavar: Any, what: str, kind: Any = float, **more: Any) -> dict[str
     return {"type": kind, "metavar": metavar, "help": what, **more}
 
 
+def _counter(what: str) -> dict[str, Any]:
+    """A flag counted by its repetitions (``-vv``), 0 when absent."""
+    return {"action": "count", "default": 0, "help": what}
+
+
 #: Every argument of the sub-commands, by its first name: ``add_argument``'s keywords (a
 #: sub-command of :data:`_COMMANDS` may give its own help text).
 _ARGS: dict[str, dict[str, Any]] = {
@@ -824,17 +822,10 @@ _ARGS: dict[str, dict[str, Any]] = {
     "--starts": _count(DEFAULT_STARTS, "starts of the multi-start root find"),
     # -v/-q: the level of the library's log records on stderr (``logging``), and the
     # progress bars (shown on a terminal unless -q)
-    "-v": {
-        "action": "count",
-        "default": 0,
-        "help": "more log records on stderr: -v the steps of the long calls (INFO), "
-        "-vv all (DEBUG)",
-    },
-    "-q": {
-        "action": "count",
-        "default": 0,
-        "help": "no progress bar; -qq also no warnings (errors only)",
-    },
+    "-v": _counter(
+        "more log records on stderr: -v the steps of the long calls (INFO), -vv all (DEBUG)"
+    ),
+    "-q": _counter("no progress bar; -qq also no warnings (errors only)"),
 }
 #: The long names of the short options of :data:`_ARGS`.
 _LONG_NAMES = {"-v": "--verbose", "-q": "--quiet"}
@@ -969,7 +960,7 @@ def _run(argv: Sequence[str] | None) -> int:
     try:
         with _logging(args):
             return int(args.func(args))
-    except NotInClassError as exc:
+    except errors.NotInClassError as exc:
         print(f"pidpbc: not in class: {exc}", file=sys.stderr)
         return EXIT_NOT_IN_CLASS
     except BrokenPipeError:
@@ -978,7 +969,7 @@ def _run(argv: Sequence[str] | None) -> int:
         with contextlib.suppress(OSError, ValueError):
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_NOT_IN_CLASS
-    except (PidPbcError, OSError) as exc:
+    except (errors.PidPbcError, OSError) as exc:
         print(f"pidpbc: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 

@@ -119,8 +119,7 @@ def domain_text(
     names: Sequence[str], domain: tuple[np.ndarray, np.ndarray], limit: int | None = None
 ) -> str:
     """``"q1 in [lo, hi], ..."`` for a sampling box; at most ``limit`` coordinates listed."""
-    lo, hi = domain
-    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, lo, hi, strict=False)]
+    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, *domain, strict=False)]
     if limit is not None and len(parts) > limit:
         parts = parts[:limit] + [f"... ({len(names)} coordinates)"]
     return ", ".join(parts)
@@ -242,11 +241,10 @@ class Result:
         """JSON-serialisable dict: the :data:`SHARED_KEYS`, then the result's own entries
         (``json.dumps(result.to_dict())`` works; NaN and infinities are ``None``); a table
         keyed by row has the shared keys in each row (:meth:`_arrange`)."""
-        names = self._coordinate_names()
         head: dict[str, object] = {
             "result": type(self).__name__,
             "robot": self._robot_name(),
-            "coordinate_names": None if names is None else list(names),
+            "coordinate_names": self._coordinate_names(),  # a list in JSON (or None)
         }
         return jsonable(self._arrange(head, self._content()))
 

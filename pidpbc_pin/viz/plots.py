@@ -209,14 +209,10 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
         robot = getattr(getattr(traj, "controller", None), "robot", None)
         robot = robot if isinstance(robot, Robot) else None
     names = tuple(getattr(traj, "coordinate_names", None) or ())
-    if not names and robot is not None:
-        names = tuple(robot.coordinate_names)
-    if len(names) != n:
-        names = tuple(f"q{i}" for i in range(n))
     kinds: tuple[str | None, ...] = (None,) * n
-    if robot is not None and len(getattr(robot, "joint_kinds", ())) == n:
-        kinds = tuple(robot.joint_kinds)
     if robot is not None:
+        names = names or tuple(robot.coordinate_names)
+        kinds = tuple(robot.joint_kinds) if len(robot.joint_kinds) == n else kinds
         m = int(robot.m)
     elif (u := _array(traj, "u", 2)) is not None or (u := _array(traj, "tau", 2)) is not None:
         m = u.shape[1]
@@ -226,6 +222,8 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
         )
     if not 0 < m < n:
         raise ConfigurationError(f"{m} actuated of {n} coordinates: expected 0 < m < n")
+    if len(names) != n:
+        names = tuple(f"q{i}" for i in range(n))
     return _Layout(names, kinds, n - m, m)
 
 
@@ -952,14 +950,9 @@ def _draw_basin(
             _scatter_outcomes(ax, grid, bm.values[0], np.full(grid.shape, row), legend=row == 0)
         if region is not None:
             spans, inside = _region_slice(region, basin, resolution)
+            label = f"certified region at rest ({inside.mean():.0%})"
             ax.fill_between(
-                spans[0],
-                -0.4,
-                len(maps) - 0.6,
-                where=inside,
-                color="k",
-                alpha=0.12,
-                label=f"certified region at rest ({inside.mean():.0%})",
+                spans[0], -0.4, len(maps) - 0.6, where=inside, color="k", alpha=0.12, label=label
             )
         ax.set_yticks(range(len(maps)), labels)
         ax.set_ylim(-0.6, len(maps) - 0.4)
@@ -975,18 +968,16 @@ def _draw_basin(
             what = "boundary of its converged points"
         else:
             what = "converged everywhere" if z.mean() == 1.0 else "converged nowhere"
-        ax.plot(
-            [], [], color=colour, lw=2.0, label=f"{labels[j + 1]}: {what} ({other.fraction:.0%})"
-        )
+        label = f"{labels[j + 1]}: {what} ({other.fraction:.0%})"
+        ax.plot([], [], color=colour, lw=2.0, label=label)  # the legend's entry
     if region is not None:
         spans, inside = _region_slice(region, basin, resolution)
         rx, ry = np.meshgrid(*spans, indexing="ij")
         if inside.any():
             ax.contourf(rx, ry, inside.astype(float), levels=[0.5, 1.5], colors=["k"], alpha=0.15)
             ax.contour(rx, ry, inside.astype(float), levels=[0.5], colors=["k"], linestyles="--")
-        ax.plot(
-            [], [], "k--", label=f"certified region at rest ({inside.mean():.0%} of this slice)"
-        )
+        label = f"certified region at rest ({inside.mean():.0%} of this slice)"
+        ax.plot([], [], "k--", label=label)
     ax.set_ylabel(basin.axes[1])
 
 
@@ -1049,9 +1040,7 @@ def plot_basin(
     size = (6.4, 5.4 if len(basin.axes) == 2 else 2.4 + 0.5 * len(names))
     ax = _panels(ax, 1, "plot_basin", size, arg="ax")[1][0]
     _draw_basin(ax, basin, others, names, region, int(resolution))
-    ax.set_title(
-        f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}",
-        fontsize="medium",
-    )
+    title = f"basin map, t_final = {basin.t_final:g} s, tolerance {basin.tolerance:g}"
+    ax.set_title(title, fontsize="medium")
     ax.legend(fontsize="small", loc="upper center", bbox_to_anchor=(0.5, -0.13), ncols=2)
     return ax.figure
