@@ -51,7 +51,7 @@ import time
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, NoReturn
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -139,12 +139,6 @@ exit status:
 """
 #: Longest error message printed on one line of stderr [characters].
 MESSAGE_WIDTH = 300
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # exit code 2 with a one-line message
-        self.print_usage(sys.stderr)
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -374,9 +368,7 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str) -> list[Path]:
     except (errors.PidPbcError, ImportError) as exc:
         _log.warning("no plots: %s", exc)  # pidpbc: warning: ... on stderr; -qq hides it
     try:
-        path = out / f"{stem}.html"
-        viz_meshcat.save_html(traj, path)
-        written.append(path)
+        written.append(Path(viz_meshcat.save_html(traj, out / f"{stem}.html")))
     except (errors.PidPbcError, ImportError) as exc:
         _log.warning("no HTML animation: %s", _one_line(exc))
     return written
@@ -417,8 +409,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         out["idapbc"] = {"holds": ida is not None and ida.holds, "verdict": line}
         print(json.dumps(jsonable(out), indent=2))
     else:
-        print(report)
-        print(f"IDA-PBC (total energy shaping, at q = 0): {line}")
+        print(f"{report}\nIDA-PBC (total energy shaping, at q = 0): {line}")
         if ida is not None and ida.holds and not report.in_class:
             print("  its path: pidpbc tune/simulate ... --method idapbc")
     return EXIT_OK if report.in_class else EXIT_NOT_IN_CLASS
@@ -905,7 +896,8 @@ _COMMANDS: dict[str, tuple[dict[str, Any], str, dict[str, Any]]] = {
 def build_parser() -> argparse.ArgumentParser:
     """The ``pidpbc`` parser: the sub-commands of :data:`_COMMANDS` (``check``, ``tune``,
     ``simulate``, ``equilibria``, ``demo``)."""
-    p = _Parser(
+    # a bad argument: argparse's usage and one line on stderr, exit status 2 (EXIT_BAD_INPUT)
+    p = argparse.ArgumentParser(
         prog="pidpbc",
         description="PID passivity-based control of underactuated robots\n"
         "(Romero, Donaire, Ortega 2018) on any URDF.",
@@ -918,7 +910,7 @@ def build_parser() -> argparse.ArgumentParser:
         version=f"%(prog)s {__version__}",
         help="print the version of pidpbc_pin and exit",
     )
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True)
     for name, (options, arguments, helps) in _COMMANDS.items():
         c = sub.add_parser(name, **options)
         for key in arguments.split():
@@ -933,7 +925,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; returns the exit code (0, 1, 2, or 130 after Ctrl-C)."""
     try:
-        return _run(argv)
+        args = build_parser().parse_args(argv)
+        with _logging(args):
+            return int(args.func(args))
+    except errors.NotInClassError as exc:
+        print(f"pidpbc: not in class: {exc}", file=sys.stderr)
+        return EXIT_NOT_IN_CLASS
+    except BrokenPipeError:
+        # the reader of stdout went away (``pidpbc check ... | head``): stop quietly
+        # (exit status 1, as Python itself uses on a broken pipe: the output is incomplete)
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_NOT_IN_CLASS
+    except (errors.PidPbcError, OSError) as exc:
+        print(f"pidpbc: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except (KeyboardInterrupt, SystemError) as exc:
         # Ctrl-C inside compiled code (the Numba torque kernel) surfaces as a SystemError
         # ("returned a result with an exception set") caused by the KeyboardInterrupt
@@ -953,25 +959,6 @@ def _caused_by_interrupt(exc: BaseException | None) -> bool:
         seen.append(exc)
         exc = exc.__cause__ or exc.__context__
     return False
-
-
-def _run(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        with _logging(args):
-            return int(args.func(args))
-    except errors.NotInClassError as exc:
-        print(f"pidpbc: not in class: {exc}", file=sys.stderr)
-        return EXIT_NOT_IN_CLASS
-    except BrokenPipeError:
-        # the reader of stdout went away (``pidpbc check ... | head``): stop quietly
-        # (exit status 1, as Python itself uses on a broken pipe: the output is incomplete)
-        with contextlib.suppress(OSError, ValueError):
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return EXIT_NOT_IN_CLASS
-    except (errors.PidPbcError, OSError) as exc:
-        print(f"pidpbc: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":  # pragma: no cover

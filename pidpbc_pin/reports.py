@@ -231,8 +231,8 @@ class Result:
     def _arrange(self, head: dict[str, object], content: dict[str, object]) -> dict[str, object]:
         """The ``to_dict`` layout: the shared keys ``head``, then ``content`` (a table keyed
         by row, :class:`~pidpbc_pin.Comparison`, puts ``head`` in every row instead)."""
-        clash = sorted(set(head) & set(content))
-        if clash:  # pragma: no cover - a subclass bug, caught by the tests of every result
+        # a subclass bug, caught by the tests of every result
+        if clash := sorted(set(head) & set(content)):  # pragma: no cover
             raise TypeError(f"{type(self).__name__}._content() redefines {clash}")
         return {**head, **content}
 
@@ -394,8 +394,7 @@ class CheckReport(Result):
     # ------------------------------------------------------------------ hooks
     def __post_init__(self) -> None:
         check_fields(self)
-        missing = [c for c in self._required if c not in {r.name for r in self.results}]
-        if missing:
+        if missing := [c for c in self._required if c not in {r.name for r in self.results}]:
             raise ConfigurationError(
                 f"{type(self).__name__}(results=...) must hold a result for each of "
                 f"{', '.join(self._required)}; missing {', '.join(missing)}"
@@ -437,8 +436,7 @@ class CheckReport(Result):
     def raise_if_failed(self, names: Iterable[str] | None = None) -> None:
         """Raise the report's error for the first result of ``names`` (default: all) that
         does not hold."""
-        for name in [r.name for r in self.results] if names is None else names:
-            r = self[name]
+        for r in self.results if names is None else (self[name] for name in names):
             if not r.holds:
                 raise self._failure(r)
 

@@ -81,10 +81,24 @@ _QUANTITIES = ("positions", "velocities", "input", "lyapunov")
 
 
 def _figure(width: float, height: float) -> Figure:
-    """A pyplot-free Figure [inches] with constrained layout, shown by notebooks."""
+    """A pyplot-free Figure [inches] with constrained layout, shown by notebooks.
+
+    Inside an IPython kernel a bare ``Figure`` is made to render as an image: IPython
+    registers its figure formatter only once pyplot has been imported, and figures made
+    without pyplot would otherwise show as ``<Figure size ...>``. A formatter the user chose
+    (svg, retina...) is left alone.
+    """
     from matplotlib.figure import Figure
 
-    _register_notebook_display()
+    ipython = sys.modules.get("IPython")
+    shell = None if ipython is None else ipython.get_ipython()
+    if shell is not None and hasattr(shell, "kernel"):
+        formatters = shell.display_formatter.formatters
+        mimes = ("image/png", "image/svg+xml", "image/jpeg", "application/pdf")
+        if not any(Figure in getattr(formatters.get(m), "type_printers", ()) for m in mimes):
+            from IPython.core.pylabtools import select_figure_formats
+
+            select_figure_formats(shell, {"png"})
     return Figure(figsize=(width, height), layout="constrained")
 
 
@@ -99,7 +113,7 @@ def _panels(
     """
     if axes is None:
         fig = _figure(*size)
-        return fig, list(fig.subplots(count, 1, sharex=True, squeeze=False)[:, 0]), True
+        return fig, _stack(fig, count), True
     from matplotlib.axes import Axes
 
     if isinstance(axes, Axes):
@@ -122,28 +136,6 @@ def _panels(
         if (j := given.index(ax)) < k:  # Axes compare by identity
             raise ConfigurationError(f"{what}: {arg}[{k}] is {arg}[{j}]; each panel needs its own")
     return given[0].figure.figure, given, False  # a SubFigure's figure is its root Figure
-
-
-def _register_notebook_display() -> None:
-    """Inside an IPython kernel, make sure a bare ``Figure`` renders as an image.
-
-    IPython registers its figure formatter only once pyplot has been imported; figures made
-    without pyplot would otherwise show as ``<Figure size ...>``. A formatter the user chose
-    (svg, retina...) is left alone.
-    """
-    ipython = sys.modules.get("IPython")
-    shell = None if ipython is None else ipython.get_ipython()
-    if shell is None or not hasattr(shell, "kernel"):
-        return
-    from matplotlib.figure import Figure
-
-    formatters = shell.display_formatter.formatters
-    mimes = ("image/png", "image/svg+xml", "image/jpeg", "application/pdf")
-    if any(Figure in getattr(formatters.get(m), "type_printers", ()) for m in mimes):
-        return
-    from IPython.core.pylabtools import select_figure_formats
-
-    select_figure_formats(shell, {"png"})
 
 
 # --------------------------------------------------------------------------- data access
@@ -378,10 +370,12 @@ def _columns(
         return fig, [axs[a:b] for a, b in zip(starts[:-1], starts[1:], strict=True)]
     fig = _figure(*size)
     subs = fig.subfigures(1, len(counts), squeeze=False)[0]
-    return fig, [
-        list(sub.subplots(c, 1, sharex=True, squeeze=False)[:, 0])
-        for sub, c in zip(subs, counts, strict=True)
-    ]
+    return fig, [_stack(sub, c) for sub, c in zip(subs, counts, strict=True)]
+
+
+def _stack(fig: FigureBase, count: int) -> list[Axes]:
+    """``count`` Axes stacked in one column of ``fig`` (a Figure or SubFigure), sharing t."""
+    return list(fig.subplots(count, 1, sharex=True, squeeze=False)[:, 0])
 
 
 def _draw_motion(
@@ -400,8 +394,7 @@ def _gain_series(traj: TrajectoryLike, m: int) -> tuple[FloatArray, str]:
     """K(q_u(t)) for m = 1, det K(q_u(t)) for m > 1, with its axis label."""
     K = getattr(traj, "K", None)
     if m == 1 and K is not None:
-        K = np.asarray(K, dtype=float)
-        return K.reshape(K.shape[0], -1)[:, 0], "$K(q_u)$"
+        return np.asarray(K, dtype=float).reshape(len(K), -1)[:, 0], "$K(q_u)$"
     det = getattr(traj, "det_K", None)  # one of the two is there (_has_gain)
     if det is None:
         det = np.linalg.det(np.asarray(K, dtype=float))
@@ -625,9 +618,8 @@ def _plot(
         raise ConfigurationError(
             "the trajectory has neither H_d nor U, and its controller no lyapunov(q, v)"
         )
-    n, m = layout.n, layout.m
-    count = {"positions": n, "velocities": n, "lyapunov": 1}.get(quantity)
-    rows = {"positions": n, "velocities": n, "input": m + 1}.get(quantity, 2)
+    count = {"positions": layout.n, "velocities": layout.n, "lyapunov": 1}.get(quantity)
+    rows = {"positions": layout.n, "velocities": layout.n, "input": layout.m + 1}.get(quantity, 2)
     arg = "ax" if what == "plot_lyapunov" else "axes"
     size = (7.0, margin + 1.8 * rows)
     fig, axs, own = _panels(axes, count or _input_panels(items, layout), what, size, arg)
