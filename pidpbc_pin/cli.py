@@ -158,8 +158,7 @@ class _Progress(contextlib.AbstractContextManager["_Progress"]):
         if self._bar is not None:
             self._bar.close()
         elif self._opened:  # Ctrl-C inside tqdm's constructor, after its first draw
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+            print(file=sys.stderr, flush=True)  # the line ended
 
     def __call__(self, t: float, t_final: float) -> None:
         if not self.enabled:
