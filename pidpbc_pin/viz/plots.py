@@ -938,8 +938,7 @@ def _draw_basin(
     if len(basin.axes) == 1:
         maps = [basin, *others]
         for row, bm in enumerate(maps):
-            grid = bm.grid()
-            _scatter_outcomes(ax, grid, bm.values[0], np.full(grid.shape, row), legend=row == 0)
+            _scatter_outcomes(ax, bm.grid(), bm.values[0], np.full(bm.shape, row), legend=row == 0)
         if region is not None:
             spans, inside = _region_slice(region, basin, resolution)
             label = f"certified region at rest ({inside.mean():.0%})"
