@@ -51,11 +51,11 @@ import time
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, NoReturn
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from . import __version__, models
+from . import __version__, errors, models
 from ._files import atomic_path
 from .analysis import tuning
 from .analysis.actuations import find_actuations
@@ -63,15 +63,8 @@ from .analysis.equilibria import equilibria, nearest_equilibrium
 from .analysis.tune_ida import IdaTuningResult
 from .assumptions import check_assumptions
 from .controller import PIDPBC, Gains
-from .errors import (
-    ActuationError,
-    GainError,
-    GainWarning,
-    NotInClassError,
-    PidPbcError,
-    full_precision,
-)
 from .errors import UsageError as _Usage
+from .errors import full_precision
 from .ida import IDAPBC
 from .ida.verdict import ida_verdict
 from .reports import jsonable
@@ -148,14 +141,8 @@ exit status:
 MESSAGE_WIDTH = 300
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> NoReturn:  # exit code 2 with a one-line message
-        self.print_usage(sys.stderr)
-        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
-
-
 # ---------------------------------------------------------------------------- helpers
-class _Progress:
+class _Progress(contextlib.AbstractContextManager["_Progress"]):
     """The progress of a simulation as a tqdm bar on stderr, ``progress(t, t_final)`` of
     :func:`~pidpbc_pin.simulate`: shown only when ``enabled`` and stderr is a terminal (logs
     and pipes get no carriage-return noise). Use it as a context manager: the bar's line is
@@ -167,16 +154,11 @@ class _Progress:
         self._bar: tqdm[None] | None = None
         self._opened = False  # the bar's constructor was entered (it draws the first line)
 
-    def __enter__(self) -> _Progress:
-        return self
-
     def __exit__(self, *exc: object) -> None:
         if self._bar is not None:
             self._bar.close()
-            self._bar = None
         elif self._opened:  # Ctrl-C inside tqdm's constructor, after its first draw
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+            print(file=sys.stderr, flush=True)  # the line ended
 
     def __call__(self, t: float, t_final: float) -> None:
         if not self.enabled:
@@ -208,11 +190,6 @@ def _terminal_size() -> dict[str, int]:
     except (AttributeError, OSError, ValueError):
         columns, rows = 0, 0
     return {"ncols": columns or TERMINAL_SIZE[0], "nrows": rows or TERMINAL_SIZE[1]}
-
-
-def _progress(args: argparse.Namespace) -> bool:
-    """``progress=`` of the library's long calls: on, unless -q, when stderr is a terminal."""
-    return not args.quiet and _stderr_is_a_terminal()
 
 
 class _Handler(logging.Handler):
@@ -323,7 +300,6 @@ def _q_star(
     ``--near`` takes n numbers, or the s unactuated ones (q_a* = 0), and only goes with
     ``--q-star nearest``.
     """
-    n = robot.n
     if len(values) == 1 and values[0].strip().lower() == "nearest":
         return "nearest", None if near is None else _guess(near, robot)
     if near is not None:
@@ -335,14 +311,14 @@ def _q_star(
         numbers = [float(v) for v in values]
     except ValueError as exc:
         raise _Usage(
-            f"--q-star expects {n} numbers or the word 'nearest', got {' '.join(values)!r}"
+            f"--q-star expects {robot.n} numbers or the word 'nearest', got {' '.join(values)!r}"
         ) from exc
-    return _vector(numbers, n, "--q-star"), None
+    return _vector(numbers, robot.n, "--q-star"), None
 
 
 def _guess(near: Sequence[float], robot: Robot) -> np.ndarray:
     """``--near``: n numbers, or s numbers completed with q_a = 0."""
-    if len(near) == robot.s and robot.s != robot.n:
+    if len(near) == robot.s:
         return np.concatenate([np.asarray(near, dtype=float), np.zeros(robot.m)])
     if len(near) != robot.n:
         raise _Usage(
@@ -383,30 +359,23 @@ def _write_outputs(traj: Trajectory, out: Path, stem: str) -> list[Path]:
             write(tmp)
         written.append(path)
     try:
-        figures = (("trajectory", plots.plot_trajectory), ("lyapunov", plots.plot_lyapunov))
-        for name, plot in figures:
-            path = out / f"{stem}_{name}.png"
-            plots.save_figure(plot(traj), path)
-            written.append(path)
-    except (PidPbcError, ImportError) as exc:
-        _warn(f"no plots: {exc}")
+        for name, plot in (
+            ("trajectory", plots.plot_trajectory),
+            ("lyapunov", plots.plot_lyapunov),
+        ):
+            written.append(Path(plots.save_figure(plot(traj), out / f"{stem}_{name}.png")))
+    except (errors.PidPbcError, ImportError) as exc:
+        _log.warning("no plots: %s", exc)  # pidpbc: warning: ... on stderr; -qq hides it
     try:
-        path = out / f"{stem}.html"
-        viz_meshcat.save_html(traj, path)
-        written.append(path)
-    except (PidPbcError, ImportError) as exc:
-        _warn(f"no HTML animation: {_one_line(exc)}")
+        written.append(Path(viz_meshcat.save_html(traj, out / f"{stem}.html")))
+    except (errors.PidPbcError, ImportError) as exc:
+        _log.warning("no HTML animation: %s", _one_line(exc))
     return written
 
 
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text if len(text) <= MESSAGE_WIDTH else text[: MESSAGE_WIDTH - 3] + "..."
-
-
-def _warn(message: str) -> None:
-    """``pidpbc: warning: message`` on stderr (the log record of the command; -qq hides it)."""
-    _log.warning("%s", message)
 
 
 def _summary(traj: Trajectory) -> str:
@@ -439,8 +408,7 @@ def _cmd_check(args: argparse.Namespace) -> int:
         out["idapbc"] = {"holds": ida is not None and ida.holds, "verdict": line}
         print(json.dumps(jsonable(out), indent=2))
     else:
-        print(report)
-        print(f"IDA-PBC (total energy shaping, at q = 0): {line}")
+        print(f"{report}\nIDA-PBC (total energy shaping, at q = 0): {line}")
         if ida is not None and ida.holds and not report.in_class:
             print("  its path: pidpbc tune/simulate ... --method idapbc")
     return EXIT_OK if report.in_class else EXIT_NOT_IN_CLASS
@@ -468,7 +436,7 @@ def _any_actuation(urdf: str, inertia_check: str) -> Robot:
     first movable joint actuated (``find_actuations`` tries every set from it)."""
     try:
         return Robot.from_urdf(urdf, inertia_check=inertia_check)
-    except ActuationError as exc:
+    except errors.ActuationError as exc:
         if len(exc.valid_joints) < 2:
             raise
         return Robot.from_urdf(urdf, [exc.valid_joints[0]], inertia_check=inertia_check)
@@ -498,7 +466,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     q_star = _resolved_q_star(args, robot)
     try:
         res = _tuned(args, robot, q_star)
-    except GainError as exc:
+    except errors.GainError as exc:
         print(f"pidpbc: no gains: {exc}", file=sys.stderr)
         return EXIT_NOT_IN_CLASS
     if res is None:
@@ -506,18 +474,16 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(res.to_dict(), indent=2))
         return EXIT_OK
-    print(res)
-    print()
+    print(f"{res}\n")
     if isinstance(res, IdaTuningResult):
         print(
             f"simulate: pidpbc simulate ... --method idapbc --seed {res.seed} (it tunes with the "
             "objective region)"
         )
         return EXIT_OK
-    lo, hi = res.domain
     box = " ".join(
         f"{c}={float(a)!r}:{float(b)!r}"
-        for c, a, b in zip(robot.coordinate_names, lo, hi, strict=True)
+        for c, a, b in zip(robot.coordinate_names, *res.domain, strict=True)
     )
     if res.domain_search is not None:
         print(f"domain used (found, none given): --domain {box}")
@@ -552,7 +518,8 @@ def _tuned(
         samples=getattr(args, "samples", DEFAULT_SAMPLES),
         seed=args.seed,
         maxiter=getattr(args, "maxiter", DEFAULT_MAXITER),
-        progress=_progress(args) and not ida,  # the IDA-PBC's search counts no steps
+        # a bar unless -q, on a terminal; the IDA-PBC's search counts no steps
+        progress=not (args.quiet or ida) and _stderr_is_a_terminal(),
         method=args.method,
     )
 
@@ -620,7 +587,7 @@ def _pidpbc(args: argparse.Namespace, robot: Robot, gains: Gains, note: Any) -> 
     q_star, guess = _q_star(args.q_star, robot, args.near)
     kw: dict[str, Any] = {"derivative_filter": tuple(args.filtered)} if args.filtered else {}
     with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", GainWarning)
+        warnings.simplefilter("always", errors.GainWarning)
         ctrl = PIDPBC(
             robot,
             gains,
@@ -633,8 +600,8 @@ def _pidpbc(args: argparse.Namespace, robot: Robot, gains: Gains, note: Any) -> 
             **kw,
         )
     for w in caught:  # the gains' warning on one line of stderr; any other as Python shows it
-        if issubclass(w.category, GainWarning):
-            _warn(" ".join(str(w.message).split()))
+        if issubclass(w.category, errors.GainWarning):
+            _log.warning("%s", " ".join(str(w.message).split()))
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     if isinstance(q_star, str):
@@ -692,11 +659,10 @@ def _cmd_equilibria(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     """The paper's Sec. 6.2 example end to end, on the bundled inclined cart-pendulum."""
     out = _output_dir(args.out)
-    robot = SEC_6_2.robot()
+    sc = SEC_6_2
+    robot, g = sc.robot(), sc.gains
     print("== Assumption report (Romero et al. 2018, A1-A4, A6, A8, A9)")
     print(check_assumptions(robot, samples=args.samples, seed=0))
-    sc = SEC_6_2
-    g = sc.gains
     print(
         f"\n== Sec. 6.2: gains ke = {g.ke:g}, ka = {g.ka:g}, ku = {g.ku:g}, KP = {g.KP:g}, "
         f"KI = {g.KI:g}, KD = {g.KD:g};"
@@ -710,8 +676,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     for cancel, stem in ((False, "demo_prop4"), (True, "demo_prop3")):
         ctrl = sc.controller(robot, cancel_potential=cancel)
         if not cancel:
-            print()
-            print(ctrl.check_gains(samples=args.samples, domain=dict(sc.operating_range)))
+            print(f"\n{ctrl.check_gains(samples=args.samples, domain=dict(sc.operating_range))}")
         label = "with cancellation (Prop. 3)" if cancel else "without cancellation of V_a (Prop. 4)"
         t0 = time.perf_counter()
         with _Progress(f"simulate {stem}", not args.quiet) as progress:
@@ -746,21 +711,27 @@ def _tolerance(text: str) -> float:
     """argparse type of --tol / --equilibrium-tol: a number in (0, 1)."""
     try:
         value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}") from exc
+    except ValueError:
+        value = math.nan
     if not 0.0 < value < 1.0:
         raise argparse.ArgumentTypeError(f"expected a number in (0, 1), got {text!r}")
     return value
 
 
-def _count(default: int, what: str) -> dict[str, Any]:
-    """An integer option, its default in its help."""
-    return {"type": int, "default": default, "help": f"{what} ({default})"}
+def _count(default: float, what: str, kind: type = int) -> dict[str, Any]:
+    """A number option of type ``kind``, its default in its help."""
+    return {"type": kind, "default": default, "help": f"{what} ({default:g})"}
 
 
-def _numbers(metavar: str, what: str, **more: Any) -> dict[str, Any]:
-    """An option of one or more numbers (``more``: further ``add_argument`` keywords)."""
-    return {"nargs": "+", "type": float, "metavar": metavar, "help": what, **more}
+def _option(metavar: Any, what: str, kind: Any = float, **more: Any) -> dict[str, Any]:
+    """An option taking values of type ``kind`` (``more``: further ``add_argument`` keywords,
+    e.g. ``nargs="+"`` for one or more)."""
+    return {"type": kind, "metavar": metavar, "help": what, **more}
+
+
+def _counter(what: str) -> dict[str, Any]:
+    """A flag counted by its repetitions (``-vv``), 0 when absent."""
+    return {"action": "count", "default": 0, "help": what}
 
 
 #: Every argument of the sub-commands, by its first name: ``add_argument``'s keywords (a
@@ -775,10 +746,11 @@ _ARGS: dict[str, dict[str, Any]] = {
         "help": "equilibrium (q_u*, q_a*) [rad, m], or 'nearest': the assignable "
         "equilibrium nearest to q = 0 (or to --near)",
     },
-    "--near": _numbers(
+    "--near": _option(
         "Q",
         "with --q-star nearest: the guess, n numbers or the unactuated ones (e.g. --near "
         "3.14 0 for a pendulum's upright state)",
+        nargs="+",
     ),
     "--samples": _count(DEFAULT_SAMPLES, "sampled configurations"),
     "--seed": _count(DEFAULT_SEED, "seed of the samples"),
@@ -802,11 +774,9 @@ _ARGS: dict[str, dict[str, Any]] = {
         "action": "store_true",
         "help": f"check every admissible set of actuated joints (at most {MAX_SUBSETS})",
     },
-    "--max-actuated": {
-        "type": int,
-        "metavar": "K",
-        "help": "with --all-actuations: largest number of actuated joints (n - 1)",
-    },
+    "--max-actuated": _option(
+        "K", "with --all-actuations: largest number of actuated joints (n - 1)", int
+    ),
     "--domain": {
         "nargs": "+",
         "metavar": "J=LO:HI",
@@ -825,43 +795,27 @@ _ARGS: dict[str, dict[str, Any]] = {
         "default to 1, KD to 0; 'pidpbc tune' prints such a line); required with "
         "--method pidpbc"
     },
-    "--q0": _numbers("Q", "initial q (default q*)"),
-    "--v0": _numbers("V", "initial qdot (default 0)"),
-    "--t-final": {
-        "type": float,
-        "default": DEFAULT_T_FINAL,
-        "help": f"duration [s] ({DEFAULT_T_FINAL:g})",
-    },
-    "--setpoint": _numbers(
-        "X", "T Q1 .. Qn: new q* from time T [s] on (repeatable)", action="append"
+    "--q0": _option("Q", "initial q (default q*)", nargs="+"),
+    "--v0": _option("V", "initial qdot (default 0)", nargs="+"),
+    "--t-final": _count(DEFAULT_T_FINAL, "duration [s]", float),
+    "--setpoint": _option(
+        "X", "T Q1 .. Qn: new q* from time T [s] on (repeatable)", nargs="+", action="append"
     ),
-    "--filtered": {
-        "nargs": 2,
-        "type": float,
-        "metavar": ("A", "B"),
-        "help": "filtered derivative of eq. (17) [appdif] with constants a, b [1/s]",
-    },
-    "--control-period": {
-        "type": float,
-        "metavar": "DT",
-        "help": "sampled-data control period [s] (default: continuous control)",
-    },
+    "--filtered": _option(
+        ("A", "B"), "filtered derivative of eq. (17) [appdif] with constants a, b [1/s]", nargs=2
+    ),
+    "--control-period": _option(
+        "DT", "sampled-data control period [s] (default: continuous control)"
+    ),
     "--out": {"required": True, "help": "output directory"},
-    "--q-a": _numbers("Q", "q_a* of the list (0)"),
+    "--q-a": _option("Q", "q_a* of the list (0)", nargs="+"),
     "--starts": _count(DEFAULT_STARTS, "starts of the multi-start root find"),
     # -v/-q: the level of the library's log records on stderr (``logging``), and the
     # progress bars (shown on a terminal unless -q)
-    "-v": {
-        "action": "count",
-        "default": 0,
-        "help": "more log records on stderr: -v the steps of the long calls (INFO), "
-        "-vv all (DEBUG)",
-    },
-    "-q": {
-        "action": "count",
-        "default": 0,
-        "help": "no progress bar; -qq also no warnings (errors only)",
-    },
+    "-v": _counter(
+        "more log records on stderr: -v the steps of the long calls (INFO), -vv all (DEBUG)"
+    ),
+    "-q": _counter("no progress bar; -qq also no warnings (errors only)"),
 }
 #: The long names of the short options of :data:`_ARGS`.
 _LONG_NAMES = {"-v": "--verbose", "-q": "--quiet"}
@@ -941,7 +895,8 @@ _COMMANDS: dict[str, tuple[dict[str, Any], str, dict[str, Any]]] = {
 def build_parser() -> argparse.ArgumentParser:
     """The ``pidpbc`` parser: the sub-commands of :data:`_COMMANDS` (``check``, ``tune``,
     ``simulate``, ``equilibria``, ``demo``)."""
-    p = _Parser(
+    # a bad argument: argparse's usage and one line on stderr, exit status 2 (EXIT_BAD_INPUT)
+    p = argparse.ArgumentParser(
         prog="pidpbc",
         description="PID passivity-based control of underactuated robots\n"
         "(Romero, Donaire, Ortega 2018) on any URDF.",
@@ -954,7 +909,7 @@ def build_parser() -> argparse.ArgumentParser:
         version=f"%(prog)s {__version__}",
         help="print the version of pidpbc_pin and exit",
     )
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    sub = p.add_subparsers(dest="command", required=True)
     for name, (options, arguments, helps) in _COMMANDS.items():
         c = sub.add_parser(name, **options)
         for key in arguments.split():
@@ -969,55 +924,40 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command; returns the exit code (0, 1, 2, or 130 after Ctrl-C)."""
     try:
-        return _run(argv)
-    except KeyboardInterrupt:
-        return _interrupted()
-    except SystemError as exc:
+        args = build_parser().parse_args(argv)
+        with _logging(args):
+            return int(args.func(args))
+    except errors.NotInClassError as exc:
+        print(f"pidpbc: not in class: {exc}", file=sys.stderr)
+        return EXIT_NOT_IN_CLASS
+    except BrokenPipeError:
+        # the reader of stdout went away (``pidpbc check ... | head``): stop quietly
+        # (exit status 1, as Python itself uses on a broken pipe: the output is incomplete)
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_NOT_IN_CLASS
+    except (errors.PidPbcError, OSError) as exc:
+        print(f"pidpbc: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (KeyboardInterrupt, SystemError) as exc:
         # Ctrl-C inside compiled code (the Numba torque kernel) surfaces as a SystemError
         # ("returned a result with an exception set") caused by the KeyboardInterrupt
         if not _caused_by_interrupt(exc):
             raise
-        return _interrupted()
+        # a progress bar's line was ended by its context manager on the way out
+        print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
-def _caused_by_interrupt(exc: BaseException) -> bool:
-    seen: set[int] = set()
-    cur: BaseException | None = exc
-    while cur is not None and id(cur) not in seen:
-        if isinstance(cur, KeyboardInterrupt):
+def _caused_by_interrupt(exc: BaseException | None) -> bool:
+    """Whether ``exc`` is a KeyboardInterrupt or was raised by one (its cause or context)."""
+    seen: list[BaseException] = []  # exceptions compare by identity
+    while exc is not None and exc not in seen:
+        if isinstance(exc, KeyboardInterrupt):
             return True
-        seen.add(id(cur))
-        cur = cur.__cause__ or cur.__context__
+        seen.append(exc)
+        exc = exc.__cause__ or exc.__context__
     return False
-
-
-def _interrupted() -> int:
-    # a progress bar's line was ended by its context manager on the way out
-    print("pidpbc: interrupted (Ctrl-C); files already written are complete", file=sys.stderr)
-    return EXIT_INTERRUPTED
-
-
-def _run(argv: Sequence[str] | None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        with _logging(args):
-            return int(args.func(args))
-    except NotInClassError as exc:
-        print(f"pidpbc: not in class: {exc}", file=sys.stderr)
-        return EXIT_NOT_IN_CLASS
-    except PidPbcError as exc:
-        print(f"pidpbc: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except OSError as exc:
-        if isinstance(exc, BrokenPipeError):
-            # the reader of stdout went away (``pidpbc check ... | head``): stop quietly
-            # (exit status 1, as Python itself uses on a broken pipe: the output is incomplete)
-            with contextlib.suppress(OSError, ValueError):
-                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-            return EXIT_NOT_IN_CLASS
-        print(f"pidpbc: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -43,6 +43,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from . import validation
 from .errors import ConfigurationError, PidPbcError
 
 __all__ = [
@@ -80,17 +81,14 @@ def jsonable(x: object) -> Any:
     Raises:
         TypeError: a value of another type (the message names it).
     """
-    if x is None or isinstance(x, str):
-        return x
-    if isinstance(x, (bool, np.bool_)):
-        return bool(x)
-    if isinstance(x, (int, np.integer)):
-        return int(x)
     if isinstance(x, (float, np.floating)):
-        val = float(x)
-        return val if math.isfinite(val) else None
-    if isinstance(x, np.ndarray):
+        return float(x) if math.isfinite(x) else None
+    if isinstance(x, (np.ndarray, np.generic)):  # NumPy's bools, integers and strings too
         return jsonable(x.tolist())
+    if x is None or isinstance(x, (str, bool)):
+        return x
+    if isinstance(x, int):
+        return int(x)
     if isinstance(x, Mapping):
         return {str(k): jsonable(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -121,20 +119,16 @@ def domain_text(
     names: Sequence[str], domain: tuple[np.ndarray, np.ndarray], limit: int | None = None
 ) -> str:
     """``"q1 in [lo, hi], ..."`` for a sampling box; at most ``limit`` coordinates listed."""
-    lo, hi = domain
-    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, lo, hi, strict=False)]
+    parts = [f"{c} in [{a:.4g}, {b:.4g}]" for c, a, b in zip(names, *domain, strict=False)]
     if limit is not None and len(parts) > limit:
         parts = parts[:limit] + [f"... ({len(names)} coordinates)"]
     return ", ".join(parts)
 
 
-def _fmt_vec(x: np.ndarray | None, width: int | None = None) -> str:
-    if x is None:
-        return "-"
-    text = "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
-    if width is not None and len(text) > width:
-        text = text[: width - 4] + " ...]"
-    return text
+def _fmt_vec(x: np.ndarray | None, width: int = 36) -> str:
+    """``[0.1, -2]`` (``-`` for none), cut to ``width`` characters."""
+    text = "-" if x is None else "[" + ", ".join(f"{v:.3g}" for v in x) + "]"
+    return text if len(text) <= width else text[: width - 4] + " ...]"
 
 
 # ---------------------------------------------------------------------------- rendering
@@ -237,8 +231,8 @@ class Result:
     def _arrange(self, head: dict[str, object], content: dict[str, object]) -> dict[str, object]:
         """The ``to_dict`` layout: the shared keys ``head``, then ``content`` (a table keyed
         by row, :class:`~pidpbc_pin.Comparison`, puts ``head`` in every row instead)."""
-        clash = sorted(set(head) & set(content))
-        if clash:  # pragma: no cover - a subclass bug, caught by the tests of every result
+        # a subclass bug, caught by the tests of every result
+        if clash := sorted(set(head) & set(content)):  # pragma: no cover
             raise TypeError(f"{type(self).__name__}._content() redefines {clash}")
         return {**head, **content}
 
@@ -247,11 +241,10 @@ class Result:
         """JSON-serialisable dict: the :data:`SHARED_KEYS`, then the result's own entries
         (``json.dumps(result.to_dict())`` works; NaN and infinities are ``None``); a table
         keyed by row has the shared keys in each row (:meth:`_arrange`)."""
-        names = self._coordinate_names()
         head: dict[str, object] = {
             "result": type(self).__name__,
             "robot": self._robot_name(),
-            "coordinate_names": None if names is None else list(names),
+            "coordinate_names": self._coordinate_names(),  # a list in JSON (or None)
         }
         return jsonable(self._arrange(head, self._content()))
 
@@ -337,9 +330,7 @@ def check_fields(report: CheckReport) -> None:
     if not isinstance(results, tuple) or not all(isinstance(r, AssumptionResult) for r in results):
         raise _fail(cls, "results", "a tuple of AssumptionResult", results)
     for name in ("samples", "seed"):
-        value = getattr(report, name)
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise _fail(cls, name, "an integer", value)
+        validation.integer(f"{cls}({name}=...)", getattr(report, name))
     names = report.coordinate_names
     if not isinstance(names, tuple) or not all(isinstance(c, str) for c in names):
         raise _fail(cls, "coordinate_names", "a tuple of joint names (str)", names)
@@ -403,15 +394,11 @@ class CheckReport(Result):
     # ------------------------------------------------------------------ hooks
     def __post_init__(self) -> None:
         check_fields(self)
-        missing = [c for c in self._required if c not in {r.name for r in self.results}]
-        if missing:
+        if missing := [c for c in self._required if c not in {r.name for r in self.results}]:
             raise ConfigurationError(
                 f"{type(self).__name__}(results=...) must hold a result for each of "
                 f"{', '.join(self._required)}; missing {', '.join(missing)}"
             )
-
-    def _title(self) -> str:  # pragma: no cover - every report overrides it
-        return f"Checks for robot {self.robot_name!r}"
 
     def _verdict(self) -> tuple[str, bool, str]:
         """(attribute name, value, verdict line of the footer)."""
@@ -449,8 +436,7 @@ class CheckReport(Result):
     def raise_if_failed(self, names: Iterable[str] | None = None) -> None:
         """Raise the report's error for the first result of ``names`` (default: all) that
         does not hold."""
-        for name in [r.name for r in self.results] if names is None else names:
-            r = self[name]
+        for r in self.results if names is None else (self[name] for name in names):
             if not r.holds:
                 raise self._failure(r)
 
@@ -467,10 +453,8 @@ class CheckReport(Result):
         ]
 
     def _footer(self) -> list[str]:
-        evidence = evidence_text(
-            self.samples, self.seed, self.coordinate_names, self.domain, limit=6
-        )
-        return [self._verdict()[2], evidence, *self._notes()]
+        line = evidence_text(self.samples, self.seed, self.coordinate_names, self.domain, limit=6)
+        return [self._verdict()[2], line, *self._notes()]
 
     def _table(self) -> Table:
         rows = tuple(
@@ -479,7 +463,7 @@ class CheckReport(Result):
                 "yes" if r.holds else "NO",
                 f"{r.residual:.3g}",
                 f"{r.sense} {r.tolerance:.0e}",
-                _fmt_vec(r.worst_q, 36),
+                _fmt_vec(r.worst_q),
                 r.message,
             )
             for r in self.results
