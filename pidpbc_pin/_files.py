@@ -35,6 +35,7 @@ touched.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import re
@@ -222,11 +223,8 @@ def _checked(path: object, argument: str, create_parents: bool) -> tuple[str, st
     if os.path.isdir(text):
         raise ConfigurationError(f"{argument} = {text!r} is a folder; give a file path")
     real = os.path.realpath(text)  # a symlink resolved
-    try:  # an existing device, FIFO or socket is written directly, never replaced
-        direct = not stat.S_ISREG(os.stat(real).st_mode)
-    except OSError:
-        direct = False
-    if direct:  # its folder need not be writable
+    # an existing device, FIFO or socket is written directly, never replaced
+    if os.path.exists(real) and not os.path.isfile(real):  # its folder need not be writable
         if not os.access(real, os.W_OK):
             raise ConfigurationError(f"{argument} = {text!r} is not writable")
         return text, real, True
@@ -486,9 +484,7 @@ def read_npz(
         max_bytes = MAX_NPZ_BYTES
     elif isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
         raise ConfigurationError(f"max_bytes must be a positive int, got {max_bytes!r}")
-
-    def fail(reason: str) -> TrajectoryFileError:
-        return TrajectoryFileError(text, reason)
+    fail = functools.partial(TrajectoryFileError, text)  # fail(reason): the error to raise
 
     broken = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
     if not os.path.isfile(text):

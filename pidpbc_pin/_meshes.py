@@ -154,11 +154,9 @@ class MeshSandbox:
         """
         found: list[str] = []
         for cand in self._candidates(name, base):
-            if not os.path.lexists(cand):
+            if not os.path.exists(cand):  # missing, or a dangling link: nothing to read
                 continue
             real = os.path.realpath(cand)
-            if not os.path.exists(real):  # a dangling link: nothing to read
-                continue
             found.append(real)
             if _inside(real, self.roots):
                 self.check_file(real)
@@ -168,19 +166,17 @@ class MeshSandbox:
         roots = ", ".join(self.roots) or "none: pass package_dirs=[...]"
         raise _Refused(f"it resolves to {found[0]!r}, outside the allowed folders ({roots})")
 
-    def check_file(self, real: str) -> os.stat_result:
-        """``stat`` of ``real``, refused unless a regular file of at most ``max_bytes``
-        (nothing is opened: a huge sparse file costs one system call)."""
-        return self._check_stat(real, os.stat(real))
-
-    def _check_stat(self, real: str, st: os.stat_result) -> os.stat_result:
+    def check_file(self, real: str, st: os.stat_result | None = None) -> None:
+        """Refuse ``real`` unless a regular file of at most ``max_bytes``, judged by ``st``
+        (default: its ``stat``; nothing is opened: a huge sparse file costs one system
+        call)."""
+        st = os.stat(real) if st is None else st
         if not stat.S_ISREG(st.st_mode):
             raise _Refused(f"{real!r} is not a regular file")
         if st.st_size > self.max_bytes:
             raise _Refused(
                 f"{real!r} has {st.st_size} bytes, more than max_mesh_bytes = {self.max_bytes}"
             )
-        return st
 
     def _read(self, real: str) -> bytes:
         """The file's bytes, at most ``max_bytes`` (it may have changed since the check)."""
@@ -189,7 +185,7 @@ class MeshSandbox:
         except OSError as exc:
             raise _Refused(f"{real!r} cannot be read ({exc.strerror or exc})") from exc
         with os.fdopen(fd, "rb") as f:
-            self._check_stat(real, os.fstat(f.fileno()))  # what was opened, not the name
+            self.check_file(real, os.fstat(f.fileno()))  # what was opened, not the name
             data = f.read(self.max_bytes + 1)
         if len(data) > self.max_bytes:
             raise _Refused(f"{real!r} has more than max_mesh_bytes = {self.max_bytes} bytes")
@@ -206,18 +202,6 @@ class MeshSandbox:
         )
 
     # ------------------------------------------------------------------ meshes
-    def mesh(self, name: str, link: str) -> str | None:
-        """The path of the sanitised copy of the URDF mesh ``name`` of ``link``.
-
-        Returns:
-            ``None`` when no such file exists anywhere (left to the missing-mesh path).
-
-        Raises:
-            _Refused: the mesh exists but is not allowed.
-        """
-        real = self.resolve(name)
-        return None if real is None else self.copy(real, f"mesh {name!r} (link {link!r})")
-
     def copy(self, real: str, owner: str) -> str:
         """The path of the sanitised copy of the mesh file ``real`` (its references
         resolved beside it, within the roots), refused unless of a format of
@@ -348,8 +332,9 @@ def sandbox_visuals(
     for link, visual, geom, mesh in _urdf.visual_meshes(root):
         lname = link.get("name", "?")
         name = mesh.get("filename", "")
-        try:
-            copy = box.mesh(name, lname)
+        try:  # a mesh that exists nowhere is left to confine()
+            real = box.resolve(name)
+            copy = None if real is None else box.copy(real, f"mesh {name!r} (link {lname!r})")
         except (_Refused, OSError) as exc:
             box.warn("mesh", name, f"link {lname!r}", str(exc), "drawn as a primitive")
             _urdf.to_primitive(link, visual, geom, source)

@@ -109,13 +109,16 @@ _OUTSIDE_TYPES = {
     "planar": "a planar joint has 3 DOF",
     "spherical": "a spherical joint has 3 DOF",
 }
-_BOMS = (
-    (codecs.BOM_UTF32_LE, "utf-32-le"),
-    (codecs.BOM_UTF32_BE, "utf-32-be"),
-    (codecs.BOM_UTF8, "utf-8"),
-    (codecs.BOM_UTF16_LE, "utf-16-le"),
-    (codecs.BOM_UTF16_BE, "utf-16-be"),
-)
+#: Byte-order marks (UTF-32's first: UTF-32 LE's starts with UTF-16 LE's), then the first
+#: bytes ``<?`` of a UTF-16 file without one (kept): the encoding each says.
+_BOMS = {
+    codecs.BOM_UTF32_LE: "utf-32-le",
+    codecs.BOM_UTF32_BE: "utf-32-be",
+    codecs.BOM_UTF8: "utf-8",
+    codecs.BOM_UTF16_LE: "utf-16-le",
+    codecs.BOM_UTF16_BE: "utf-16-be",
+}
+_UNMARKED_UTF16 = {b"\x00<\x00?": "utf-16-be", b"<\x00?\x00": "utf-16-le"}
 _DECLARATION = re.compile(r"^\s*<\?xml\b[^>]*\?>", re.S)
 _DOCTYPE = re.compile(r"<!DOCTYPE\b", re.I)
 _ROOT_START = re.compile(r"<robot\b")
@@ -148,34 +151,29 @@ def short_source(urdf: str) -> str:
 # ---------------------------------------------------------------------------- decoding
 def decode_xml_bytes(data: bytes, source: str) -> str:
     """Decode the bytes of an XML file as the XML specification says (BOM, declaration)."""
-    encoding = None
-    for bom, name in _BOMS:
-        if data.startswith(bom):
-            encoding, data = name, data[len(bom) :]
-            break
+    bom = next((b for b in _BOMS if data.startswith(b)), b"")
+    data = data[len(bom) :]
+    encoding = _BOMS.get(bom) or next(
+        (e for start, e in _UNMARKED_UTF16.items() if data.startswith(start)), None
+    )
     if encoding is None:
-        if data.startswith(b"\x00<\x00?"):
-            encoding = "utf-16-be"
-        elif data.startswith(b"<\x00?\x00"):
-            encoding = "utf-16-le"
-        else:
-            match = _DECLARED_ENCODING.match(data)
-            encoding = match.group(1).decode("ascii") if match else "utf-8"
-            if b"\x00" in data:
-                raise URDFError(
-                    "the file is binary (it contains NUL bytes and no UTF-16/32 byte-order "
-                    "mark), not a URDF text file",
-                    source,
-                )
-            try:
-                codec = codecs.lookup(encoding)
-            except LookupError:
-                why = f"the XML declaration names the unknown encoding {encoding!r}"
-                raise URDFError(why, source) from None
-            if codec.name.startswith(("utf-16", "utf-32")):
-                # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
-                # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
-                encoding = "utf-8"
+        match = _DECLARED_ENCODING.match(data)
+        encoding = match.group(1).decode("ascii") if match else "utf-8"
+        if b"\x00" in data:
+            raise URDFError(
+                "the file is binary (it contains NUL bytes and no UTF-16/32 byte-order "
+                "mark), not a URDF text file",
+                source,
+            )
+        try:
+            codec = codecs.lookup(encoding)
+        except LookupError:
+            why = f"the XML declaration names the unknown encoding {encoding!r}"
+            raise URDFError(why, source) from None
+        if codec.name.startswith(("utf-16", "utf-32")):
+            # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
+            # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
+            encoding = "utf-8"
     try:
         text = data.decode(encoding)
     except UnicodeDecodeError as exc:
@@ -483,14 +481,7 @@ class Inertial:
 
 
 #: Attributes of ``<inertia>`` and the entries (row, column) of the symmetric tensor they set.
-_TENSOR_ENTRIES = {
-    "ixx": (0, 0),
-    "ixy": (0, 1),
-    "ixz": (0, 2),
-    "iyy": (1, 1),
-    "iyz": (1, 2),
-    "izz": (2, 2),
-}
+_TENSOR_ENTRIES = {f"i{'xyz'[i]}{'xyz'[j]}": (i, j) for i in range(3) for j in range(i, 3)}
 
 
 def read_inertial(link: ET.Element, source: str) -> Inertial | None:
@@ -775,6 +766,14 @@ def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
     return model, msgs
 
 
+def _said(messages: Sequence[str]) -> str:
+    return "; ".join(messages) if messages else "no message"
+
+
+def _vec(x: object) -> str:
+    return np.array2string(np.asarray(x), precision=4)
+
+
 #: Relative tolerance of :func:`check_model_inertias`: the same numbers of the same text,
 #: moved through fixed-joint placements in float64, agree to ~1e-15.
 SAME_INERTIA_RTOL = 1e-9
@@ -820,14 +819,13 @@ def check_model_inertias(
         if np.max(np.abs(got.matrix() - want.matrix())) <= SAME_INERTIA_RTOL * scale:
             continue
         where = ", ".join(repr(n) for n in links[j]) or "none with an inertial"
-        said = "; ".join(messages) if messages else "no message"
         raise URDFError(
             f"Pinocchio read other inertial values than the file's checks for the body of "
             f"joint {model.names[j]!r} (links {where}): mass {float(got.mass):.6g} kg, "
-            f"centre of mass {np.array2string(np.asarray(got.lever), precision=4)} in "
-            f"Pinocchio's model, mass {float(want.mass):.6g} kg, centre of mass "
-            f"{np.array2string(np.asarray(want.lever), precision=4)} in the file; it could "
-            f"not parse an <inertial> (urdfdom: {said}): write its values as plain numbers",
+            f"centre of mass {_vec(got.lever)} in Pinocchio's model, mass "
+            f"{float(want.mass):.6g} kg, centre of mass {_vec(want.lever)} in the file; it "
+            f"could not parse an <inertial> (urdfdom: {_said(messages)}): write its values as "
+            "plain numbers",
             source,
             joint=str(model.names[j]),
         )
@@ -842,7 +840,7 @@ def check_model_joints(
     least, and of 1 in the rotation)."""
     moving = [j for j, t in info.joint_types.items() if t != "fixed"]
     scale = max([1.0] + [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()])
-    said = "; ".join(messages) if messages else "no message"
+    said = _said(messages)
     for jname in moving:
         plink = info.joint_parent[jname]
         if not model.existJointName(jname) or not model.existFrame(plink, pin.FrameType.BODY):
@@ -865,10 +863,10 @@ def check_model_joints(
         if not same:
             raise URDFError(
                 f"Pinocchio placed joint {jname!r} elsewhere than the file's checks read it: "
-                f"at {np.array2string(np.asarray(got.translation), precision=4)} on the body "
-                f"of joint {model.names[model.parents[jid]]!r} in Pinocchio's model, at "
-                f"{np.array2string(np.asarray(want.translation), precision=4)} on the body of "
-                f"joint {model.names[frame.parentJoint]!r} in the file (urdfdom: {said})",
+                f"at {_vec(got.translation)} on the body of joint "
+                f"{model.names[model.parents[jid]]!r} in Pinocchio's model, at "
+                f"{_vec(want.translation)} on the body of joint "
+                f"{model.names[frame.parentJoint]!r} in the file (urdfdom: {said})",
                 source,
                 joint=jname,
             )
@@ -896,22 +894,6 @@ def primitive_shape(mass: float, inertia: FloatArray) -> tuple[str, FloatArray, 
     return "box", sides, R
 
 
-def primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Element]:
-    """(origin, geometry) elements of the primitive standing for a link's inertial."""
-    if inl is None:  # drawn as no mass
-        inl = Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
-    kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
-
-    def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly
-        return " ".join(repr(float(x)) for x in values)
-
-    rpy = pin.rpy.matrixToRpy(inl.rotation @ R)
-    origin = ET.Element("origin", {"xyz": text(inl.com), "rpy": text(rpy)})
-    geometry = ET.Element("geometry")
-    ET.SubElement(geometry, kind, {"size" if kind == "box" else "radius": text(sizes)})
-    return origin, geometry
-
-
 def visual_meshes(
     root: ET.Element,
 ) -> Iterator[tuple[ET.Element, ET.Element, ET.Element, ET.Element]]:
@@ -926,12 +908,22 @@ def visual_meshes(
 
 def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source: str) -> None:
     """Replace a visual's geometry (and origin) by the primitive of its link's inertia: the
-    one drawing of a mesh that is missing or refused."""
+    one drawing of a mesh that is missing or refused (an unreadable inertial: no mass)."""
     try:
         inl = read_inertial(link, source)
     except URDFError:
         inl = None
-    origin, new_geom = primitive_geometry_element(inl)
+    if inl is None:
+        inl = Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
+    kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
+
+    def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly
+        return " ".join(repr(float(x)) for x in values)
+
+    rpy = pin.rpy.matrixToRpy(inl.rotation @ R)
+    origin = ET.Element("origin", {"xyz": text(inl.com), "rpy": text(rpy)})
+    new_geom = ET.Element("geometry")
+    ET.SubElement(new_geom, kind, {"size" if kind == "box" else "radius": text(sizes)})
     for old in visual.findall("origin") + [geom]:
         visual.remove(old)
     visual[0:0] = [origin, new_geom]

@@ -366,10 +366,9 @@ class ModelSpec:
 
     def parameters(self, overrides: Mapping[str, float] | None = None) -> ModelParams:
         """The parameter dataclass with ``overrides`` applied, each checked."""
-        overrides = dict(overrides or {})
         valid = self.parameter_names
         values = {}
-        for key, value in overrides.items():
+        for key, value in (overrides or {}).items():
             if key not in valid:
                 raise ModelParameterError(self.name, key, "unknown parameter", valid)
             try:
@@ -380,10 +379,9 @@ class ModelSpec:
                 ) from exc
             if not math.isfinite(x):
                 raise ModelParameterError(self.name, key, f"must be finite, got {x!r}", valid)
-            if key in _NONNEGATIVE and x < 0.0:
-                raise ModelParameterError(self.name, key, f"must be >= 0, got {x!r}", valid)
-            if key not in _NONNEGATIVE | _ANY_FINITE and x <= 0.0:
-                raise ModelParameterError(self.name, key, f"must be > 0, got {x!r}", valid)
+            sign = "" if key in _ANY_FINITE else ">=" if key in _NONNEGATIVE else ">"
+            if (sign and x < 0.0) or (sign == ">" and x == 0.0):
+                raise ModelParameterError(self.name, key, f"must be {sign} 0, got {x!r}", valid)
             values[key] = x
         return self.params_type(**values)
 
@@ -596,16 +594,8 @@ def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy
     n = (s, 0.0, c)
     cart_h = 0.06
     tilt = (0.0, psi, 0.0)
-    slope = _visual(
-        "incline",
-        "ground",
-        "box",
-        2 * r + 0.5,
-        0.3,
-        0.01,
-        xyz=(-0.005 * s, 0, -0.005 * c),
-        rpy=tilt,
-    )
+    below = (-0.005 * s, 0, -0.005 * c)  # the slope's top face through the origin
+    slope = _visual("incline", "ground", "box", 2 * r + 0.5, 0.3, 0.01, xyz=below, rpy=tilt)
     cart_pose = tuple(0.5 * cart_h * x for x in n)
     cart = _visual("cart_body", "blue", "box", 0.2, 0.12, cart_h, xyz=cart_pose, rpy=tilt)
     links = [

@@ -46,7 +46,7 @@ import time
 import types
 import warnings
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from html import escape
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol, TypeAlias, TypedDict, cast
@@ -67,7 +67,7 @@ from ..errors import (
 )
 from ..protocols import FloatArray, TrajectoryLike
 from ..robot import Robot
-from ..validation import number, vector
+from ..validation import integer, number, vector
 
 # meshcat, its viewer and IPython are imported by the first function that needs them
 if TYPE_CHECKING:
@@ -129,15 +129,15 @@ def _meshcat() -> types.ModuleType:
 
 
 # --------------------------------------------------------------------------- in-memory window
+@dataclass
 class _Node:
-    __slots__ = ("animation", "children", "object", "properties", "transform")
+    """A node of the scene tree: the last message of each kind that concerns it."""
 
-    def __init__(self) -> None:
-        self.children: dict[str, _Node] = {}
-        self.object: bytes | None = None
-        self.properties: list[bytes] = []
-        self.transform: bytes | None = None
-        self.animation: bytes | None = None
+    children: dict[str, _Node] = field(default_factory=dict)
+    object: bytes | None = None
+    properties: list[bytes] = field(default_factory=list)
+    transform: bytes | None = None
+    animation: bytes | None = None
 
     def find(self, path: Sequence[str]) -> _Node:
         node = self
@@ -199,7 +199,7 @@ class _RecordingWindow:
             animations += [node.animation] if node.animation is not None else []
         return scene + animations
 
-    def get_scene(self) -> str:
+    def get_scene(self) -> str:  # what meshcat.Visualizer.static_html() asks its window for
         return "".join(_page(self.commands()))
 
 
@@ -260,13 +260,6 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 </html>
 """
     return parts
-
-
-def _check_self_contained(parts: Sequence[str]) -> None:
-    """:class:`NotSelfContained` if the page's non-command parts would fetch anything."""
-    urls = external_urls("".join(parts[0::2]))
-    if urls:
-        raise NotSelfContained(urls)
 
 
 # --------------------------------------------------------------------------- URL check
@@ -405,8 +398,7 @@ def _motion_boxes(
     moving: list[FloatArray] = []
     static: list[FloatArray] = []
     for q in sample:
-        pin.forwardKinematics(model, data, robot.configuration(q))
-        pin.updateGeometryPlacements(model, data, gmodel, gdata)
+        pin.updateGeometryPlacements(model, data, gmodel, gdata, robot.configuration(q))
         for k, (g, corners) in enumerate(zip(gmodel.geometryObjects, boxes, strict=True)):
             if corners is None:
                 continue
@@ -490,19 +482,13 @@ def fit_camera(
         nd = np.ndim(qs)
     except ValueError:  # ragged nested lists
         nd = 2
-    qs = np.atleast_2d(vector("qs", qs, ndim=nd if nd in (1, 2) else 2))
-    if qs.shape[1] != robot.n:
-        raise ConfigurationError(f"configurations have {qs.shape[1]} entries; expected {robot.n}")
+    qs = np.atleast_2d(vector("qs", qs, robot.n, ndim=nd if nd in (1, 2) else 2))
     moving, static = _motion_boxes(robot, qs)
-    box = moving or static
-    if box is None:
-        lo, hi = -np.full(3, min_half_size), np.full(3, min_half_size)
-    else:
-        lo, hi = box
-        if moving is not None and static is not None:
-            ulo, uhi = np.minimum(lo, static[0]), np.maximum(hi, static[1])
-            if np.linalg.norm(uhi - ulo) <= 2.0 * np.linalg.norm(hi - lo):
-                lo, hi = ulo, uhi
+    lo, hi = moving or static or (np.full(3, -min_half_size), np.full(3, min_half_size))
+    if moving is not None and static is not None:
+        ulo, uhi = np.minimum(lo, static[0]), np.maximum(hi, static[1])
+        if np.linalg.norm(uhi - ulo) <= 2.0 * np.linalg.norm(hi - lo):
+            lo, hi = ulo, uhi
     if axis == "auto":
         axis = _view_axis(robot, qs, lo, hi)
     centre = 0.5 * (lo + hi)
@@ -640,18 +626,19 @@ def static_html(
     if len(frame_q) > 1:
         anim = _animation(meshcat, robot, viz, vis, frame_q, fps)
         vis.set_animation(anim, play=bool(play), repetitions=math.inf if loop else 1)
-        duration = (len(frame_q) - 1) / fps
         if start_time is not None:
             start = number("start_time", start_time)
             # seconds of playback: simulated time from the first frame, divided by rate
-            seek = min(max((start - frame_t[0]) / rate, 0.0), duration)
+            seek = min(max((start - frame_t[0]) / rate, 0.0), (len(frame_q) - 1) / fps)
             after = _seek_js(seek, bool(play))
     name = title or getattr(traj, "robot_name", None) or robot.name
     label = f"{name} - pidpbc_pin" + (f" (played at {rate:.4g}x real time)" if note else "")
     if note:
         after += f"\n// pidpbc_pin: {note}"
     parts = _page(window.commands(), after=after, title=label, note=note)
-    _check_self_contained(parts)
+    urls = external_urls("".join(parts[0::2]))  # the parts that are not base64 commands
+    if urls:
+        raise NotSelfContained(urls)
     return "".join(parts)
 
 
@@ -666,11 +653,7 @@ def _frame_budget(
 ) -> tuple[FloatArray, FloatArray, float, str]:
     """(frame times, frame configurations, playback rate, note): at most ``max_frames``
     frames, the rate raised when the motion at ``rate`` would need more."""
-    if (
-        isinstance(max_frames, bool)
-        or not isinstance(max_frames, (int, np.integer))
-        or max_frames < 2
-    ):
+    if integer("max_frames", max_frames) < 2:
         raise ConfigurationError(f"max_frames must be an int >= 2, got {max_frames!r}")
     frame_t, frame_q, fast = _samples(robot, traj, q, t, fps, rate, max_frames)
     if fast == rate:
@@ -712,8 +695,7 @@ def _animation(
     gdata = viz.visual_data
     names = [viz.getViewerNodeName(g, pin.GeometryType.VISUAL) for g in gmodel.geometryObjects]
     for k, q in enumerate(frame_q):
-        pin.forwardKinematics(viz.model, viz.data, robot.configuration(q))
-        pin.updateGeometryPlacements(viz.model, viz.data, gmodel, gdata)
+        pin.updateGeometryPlacements(viz.model, viz.data, gmodel, gdata, robot.configuration(q))
         with anim.at_frame(vis, k) as frame:
             for gid, name in enumerate(names):
                 frame[name].set_transform(gdata.oMg[gid].homogeneous)
@@ -835,10 +817,7 @@ def embed(
 # --------------------------------------------------------------------------- live playback
 def _in_notebook() -> bool:
     ipython = sys.modules.get("IPython")
-    if ipython is None:
-        return False
-    shell = ipython.get_ipython()
-    return shell is not None and hasattr(shell, "kernel")
+    return ipython is not None and hasattr(ipython.get_ipython(), "kernel")
 
 
 def play(
@@ -896,9 +875,7 @@ def play(
             with _quiet_imports():
                 viewer = meshcat.Visualizer()
         viz = _load(robot, viewer, view, grid)
-    if show is None:
-        show = created and _in_notebook()
-    if show:
+    if show or (show is None and created and _in_notebook()):
         from IPython.display import display
 
         display(viz.viewer.jupyter_cell())
