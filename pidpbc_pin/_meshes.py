@@ -43,7 +43,7 @@ import urllib.parse
 import warnings
 import weakref
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -84,6 +84,8 @@ IMAGE_MAGIC: dict[bytes, str] = {
 
 #: Keywords of an OBJ material (``.mtl``) line that name a texture file (its last word).
 _MTL_MAPS = re.compile(r"^\s*(map_\w+|bump|disp|decal|refl|norm)\s", re.IGNORECASE)
+#: An OBJ line naming material files (``mtllib a.mtl b.mtl``).
+_MTLLIB = re.compile(r"^\s*mtllib(?:\s|$)")
 #: Open for reading without waiting (a FIFO swapped in after the check) or following a link.
 _READ_FLAGS = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0)
 _SCHEME = re.compile(r"^([a-zA-Z][a-zA-Z0-9+.-]*):")
@@ -215,10 +217,9 @@ class MeshSandbox:
             return self._copies[real]
         data = self._read(real)
         where = self.new_dir()
-        if suffix == ".dae":
-            data = self._collada(data, os.path.dirname(real), where, owner)
-        elif suffix == ".obj":
-            data = self._obj(data, os.path.dirname(real), where, owner)
+        rewrite = {".dae": self._collada, ".obj": self._obj}.get(suffix)
+        if rewrite is not None:  # the files it names copied beside it
+            data = rewrite(data, os.path.dirname(real), where, owner)
         copy = os.path.join(where, "mesh" + suffix)
         Path(copy).write_bytes(data)
         self._copies[real] = copy
@@ -284,17 +285,13 @@ class MeshSandbox:
 
     def _obj(self, data: bytes, base: str, where: str, owner: str) -> bytes:
         """The OBJ text with each ``mtllib`` copied (and sanitised) or its line removed."""
-        out: list[str] = []
-        for line in data.decode("latin-1").splitlines(keepends=True):
-            words = line.split()
-            if not words or words[0] != "mtllib":
-                out.append(line)
-                continue
-            copies = [self._material(name, base, where, owner) for name in words[1:]]
+
+        def mtllib(line: str) -> str:
+            copies = [self._material(name, base, where, owner) for name in line.split()[1:]]
             names = [c for c in copies if c is not None]
-            if names:
-                out.append("mtllib " + " ".join(names) + "\n")
-        return "".join(out).encode("latin-1")
+            return "mtllib " + " ".join(names) + "\n" if names else ""
+
+        return _rewritten(data, _MTLLIB, mtllib).encode("latin-1")
 
     def _material(self, name: str, base: str, where: str, owner: str) -> str | None:
         try:
@@ -302,18 +299,22 @@ class MeshSandbox:
         except _Refused as exc:
             self.warn("material", name, owner, str(exc), "left out")
             return None
-        out: list[str] = []
-        for line in data.decode("latin-1").splitlines(keepends=True):
-            if not _MTL_MAPS.match(line):
-                out.append(line)
-                continue
+
+        def texture_map(line: str) -> str:
             head, _, image = line.rstrip("\r\n").rpartition(" ")
             copy = self.texture(image, os.path.dirname(real), where, f"material {name!r}")
-            if copy is not None:
-                out.append(f"{head} {copy}\n")
+            return "" if copy is None else f"{head} {copy}\n"
+
         copy = f"material{len(os.listdir(where)):03d}.mtl"
-        Path(where, copy).write_text("".join(out), encoding="latin-1")
+        Path(where, copy).write_text(_rewritten(data, _MTL_MAPS, texture_map), encoding="latin-1")
         return copy
+
+
+def _rewritten(data: bytes, pattern: re.Pattern[str], rewrite: Callable[[str], str]) -> str:
+    """The Latin-1 text of ``data`` with each line that ``pattern`` matches replaced by
+    ``rewrite(line)`` (``""``: left out)."""
+    lines = data.decode("latin-1").splitlines(keepends=True)
+    return "".join(rewrite(line) if pattern.match(line) else line for line in lines)
 
 
 def _local(tag: object) -> str:
