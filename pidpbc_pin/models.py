@@ -488,10 +488,9 @@ def _visual(
     )
 
 
-def _link(
-    name: str, inertial: yourdfpy.Inertial | None = None, *visuals: yourdfpy.Visual
-) -> yourdfpy.Link:
-    return yourdfpy.Link(name=name, inertial=inertial, visuals=list(visuals))
+def _link(name: str, inertial: yourdfpy.Inertial | None = None) -> yourdfpy.Link:
+    """A link without visuals (:func:`_chain` gives it those that follow it)."""
+    return yourdfpy.Link(name=name, inertial=inertial)
 
 
 def _inertial(
@@ -506,19 +505,15 @@ def _inertial(
 def _joint(
     name: str,
     kind: str,
-    parent: str,
-    child: str,
     axis: Sequence[float],
     span: float | None = None,
     xyz: Sequence[float] | None = None,
 ) -> yourdfpy.Joint:
-    """A one-DOF joint with the limits -span..span (none for ``span=None``); its effort
-    limit is set by :func:`_robot`."""
+    """A one-DOF joint with the limits -span..span (none for ``span=None``), at ``xyz`` [m]
+    in its parent link; its links and effort limit are set by :func:`_chain`."""
     return yourdfpy.Joint(
         name=name,
         type=kind,
-        parent=parent,
-        child=child,
         origin=None if xyz is None else _pose(xyz),
         axis=np.array([float(a) for a in axis]),
         limit=yourdfpy.Limit(
@@ -527,13 +522,26 @@ def _joint(
     )
 
 
-def _robot(
-    name: str, links: list[yourdfpy.Link], joints: list[yourdfpy.Joint], actuated: Sequence[str]
+def _chain(
+    name: str, actuated: Sequence[str], *parts: yourdfpy.Link | yourdfpy.Visual | yourdfpy.Joint
 ) -> tuple[yourdfpy.Robot, list[str]]:
-    """The robot and its actuated joints in joint order. Actuated joints get the effort limit
-    :data:`_ACTUATED_EFFORT`, unactuated ones 0: no actuator acts on them."""
-    for j in joints:
-        j.limit.effort = _ACTUATED_EFFORT if j.name in actuated else 0.0
+    """The robot of a serial chain listed from the world outwards, and its actuated joints in
+    joint order. Each visual belongs to the link before it; the k-th joint moves the
+    (k+1)-th link relative to the k-th one. Links and joints are written in this order;
+    actuated joints get the effort limit :data:`_ACTUATED_EFFORT`, unactuated ones 0: no
+    actuator acts on them."""
+    links: list[yourdfpy.Link] = []
+    joints: list[yourdfpy.Joint] = []
+    for part in parts:
+        if isinstance(part, yourdfpy.Visual):
+            links[-1].visuals.append(part)
+        elif isinstance(part, yourdfpy.Joint):
+            joints.append(part)
+        else:
+            links.append(part)
+    for joint, parent, child in zip(joints, links[:-1], links[1:], strict=True):
+        joint.parent, joint.child = parent.name, child.name
+        joint.limit.effort = _ACTUATED_EFFORT if joint.name in actuated else 0.0
     order = [j.name for j in joints if j.name in actuated]
     return yourdfpy.Robot(name=name, links=links, joints=joints), order
 
@@ -557,27 +565,19 @@ _PI = math.pi
 @_model(CartPoleParams, "cart-pole, point-mass bob, pole angle from upright")
 def _build_cart_pole(p: CartPoleParams) -> tuple[yourdfpy.Robot, list[str]]:
     L, r = p.length, p.rail_half_length
-    links = [
-        _link(
-            "world",
-            None,
-            _visual("rail", "steel", "box", 2 * r + 0.4, 0.04, 0.02, xyz=(0, 0, -0.06)),
-        ),
-        _link(
-            "cart_link", _inertial(p.cart_mass), _visual("cart_body", "blue", "box", 0.3, 0.2, 0.1)
-        ),
-        _link(
-            "pole_link",
-            _inertial(p.bob_mass, com=(0.0, 0.0, L)),
-            _visual("pole_rod", "dark", "cylinder", 0.01, L, xyz=(0.0, 0.0, L / 2)),
-            _visual("pole_bob", "orange", "sphere", 0.04, xyz=(0.0, 0.0, L)),
-        ),
-    ]
-    joints = [
-        _joint("cart", "prismatic", "world", "cart_link", (1, 0, 0), r),
-        _joint("pole", "revolute", "cart_link", "pole_link", (0, 1, 0), _PI),
-    ]
-    return _robot("cart_pole", links, joints, ["cart"])
+    return _chain(
+        "cart_pole",
+        ["cart"],
+        _link("world"),
+        _visual("rail", "steel", "box", 2 * r + 0.4, 0.04, 0.02, xyz=(0, 0, -0.06)),
+        _joint("cart", "prismatic", (1, 0, 0), r),
+        _link("cart_link", _inertial(p.cart_mass)),
+        _visual("cart_body", "blue", "box", 0.3, 0.2, 0.1),
+        _joint("pole", "revolute", (0, 1, 0), _PI),
+        _link("pole_link", _inertial(p.bob_mass, com=(0.0, 0.0, L))),
+        _visual("pole_rod", "dark", "cylinder", 0.01, L, xyz=(0.0, 0.0, L / 2)),
+        _visual("pole_bob", "orange", "sphere", 0.04, xyz=(0.0, 0.0, L)),
+    )
 
 
 @_model(
@@ -595,27 +595,22 @@ def _build_cart_pendulum_incline(p: CartPendulumInclineParams) -> tuple[yourdfpy
     cart_h = 0.06
     tilt = (0.0, psi, 0.0)
     below = (-0.005 * s, 0, -0.005 * c)  # the slope's top face through the origin
-    slope = _visual("incline", "ground", "box", 2 * r + 0.5, 0.3, 0.01, xyz=below, rpy=tilt)
     cart_pose = tuple(0.5 * cart_h * x for x in n)
-    cart = _visual("cart_body", "blue", "box", 0.2, 0.12, cart_h, xyz=cart_pose, rpy=tilt)
-    links = [
-        _link("world", None, slope),
-        _link("cart_link", _inertial(p.cart_mass), cart),
-        _link(
-            "pendulum_link",
-            _inertial(p.pendulum_mass, com=(0.0, 0.0, L)),
-            _visual("pendulum_rod", "dark", "cylinder", 0.006, L, xyz=(0.0, 0.0, L / 2)),
-            _visual("pendulum_bob", "orange", "sphere", 0.025, xyz=(0.0, 0.0, L)),
-        ),
-    ]
-    pivot = tuple(h * x for x in n)
-    joints = [
-        _joint("cart", "prismatic", "world", "cart_link", (c, 0.0, -s), r),
-        _joint("pendulum", "revolute", "cart_link", "pendulum_link", (0, 1, 0), _PI, pivot),
-    ]
     # The pendulum joint is created after the cart joint but must come first in q: the Robot
     # orders coordinates (q_u, q_a) itself.
-    return _robot("cart_pendulum_incline", links, joints, ["cart"])
+    return _chain(
+        "cart_pendulum_incline",
+        ["cart"],
+        _link("world"),
+        _visual("incline", "ground", "box", 2 * r + 0.5, 0.3, 0.01, xyz=below, rpy=tilt),
+        _joint("cart", "prismatic", (c, 0.0, -s), r),
+        _link("cart_link", _inertial(p.cart_mass)),
+        _visual("cart_body", "blue", "box", 0.2, 0.12, cart_h, xyz=cart_pose, rpy=tilt),
+        _joint("pendulum", "revolute", (0, 1, 0), _PI, tuple(h * x for x in n)),
+        _link("pendulum_link", _inertial(p.pendulum_mass, com=(0.0, 0.0, L))),
+        _visual("pendulum_rod", "dark", "cylinder", 0.006, L, xyz=(0.0, 0.0, L / 2)),
+        _visual("pendulum_bob", "orange", "sphere", 0.025, xyz=(0.0, 0.0, L)),
+    )
 
 
 @_model(InertiaWheelPendulumParams, "inertia-wheel pendulum, continuous joints, wheel actuated")
@@ -624,68 +619,49 @@ def _build_inertia_wheel_pendulum(
 ) -> tuple[yourdfpy.Robot, list[str]]:
     L, e, rw = p.pendulum_length, p.wheel_com_offset, p.wheel_radius
     I1, I2 = p.pendulum_inertia, p.wheel_inertia
-    links = [
-        _link("world", None, _visual("base", "steel", "box", 0.1, 0.1, 0.3, xyz=(0, -0.08, -0.15))),
-        _link(
-            "pendulum_link",
-            # A rod along z: I1 about x and y, none about its own axis.
-            _inertial(p.pendulum_mass, com=(0.0, 0.0, p.pendulum_com), diag=(I1, I1, 0.0)),
-            _visual("pendulum_rod", "dark", "box", 0.03, 0.02, L, xyz=(0.0, 0.0, L / 2)),
-        ),
-        _link(
-            "wheel_link",
-            # A thin disc with its axis along y: I2 about y, I2/2 about x and z.
-            _inertial(p.wheel_mass, com=(e, 0.0, 0.0), diag=(I2 / 2, I2, I2 / 2)),
-            _visual(
-                "wheel_disc", "blue", "cylinder", rw, 0.01, xyz=(0, 0.02, 0), rpy=(_PI / 2, 0, 0)
-            ),
-            _visual("wheel_marker", "orange", "box", 0.02, 0.012, rw, xyz=(0.0, 0.02, rw / 2)),
-        ),
-    ]
-    joints = [
-        _joint("pendulum", "continuous", "world", "pendulum_link", (0, 1, 0)),
-        _joint("wheel", "continuous", "pendulum_link", "wheel_link", (0, 1, 0), None, (0, 0, L)),
-    ]
-    return _robot("inertia_wheel_pendulum", links, joints, ["wheel"])
+    # A rod along z: I1 about x and y, none about its own axis.
+    rod = _inertial(p.pendulum_mass, com=(0.0, 0.0, p.pendulum_com), diag=(I1, I1, 0.0))
+    # A thin disc with its axis along y: I2 about y, I2/2 about x and z.
+    disc = _inertial(p.wheel_mass, com=(e, 0.0, 0.0), diag=(I2 / 2, I2, I2 / 2))
+    return _chain(
+        "inertia_wheel_pendulum",
+        ["wheel"],
+        _link("world"),
+        _visual("base", "steel", "box", 0.1, 0.1, 0.3, xyz=(0, -0.08, -0.15)),
+        _joint("pendulum", "continuous", (0, 1, 0)),
+        _link("pendulum_link", rod),
+        _visual("pendulum_rod", "dark", "box", 0.03, 0.02, L, xyz=(0.0, 0.0, L / 2)),
+        _joint("wheel", "continuous", (0, 1, 0), None, (0, 0, L)),
+        _link("wheel_link", disc),
+        _visual("wheel_disc", "blue", "cylinder", rw, 0.01, xyz=(0, 0.02, 0), rpy=(_PI / 2, 0, 0)),
+        _visual("wheel_marker", "orange", "box", 0.02, 0.012, rw, xyz=(0.0, 0.02, rw / 2)),
+    )
 
 
 @_model(OverheadCraneParams, "4-DOF overhead crane, bridge and trolley actuated")
 def _build_overhead_crane(p: OverheadCraneParams) -> tuple[yourdfpy.Robot, list[str]]:
     L, r, H, Ib = p.rope_length, p.rail_half_length, p.hoist_height, p.payload_inertia
     runway = (2 * r + 0.4, 0.05, 0.05)
-    links = [
-        _link(
-            "world",
-            None,
-            _visual("runway_left", "steel", "box", *runway, xyz=(0.0, -(r + 0.15), H)),
-            _visual("runway_right", "steel", "box", *runway, xyz=(0.0, r + 0.15, H)),
-            _visual("floor", "ground", "box", 2 * r + 0.4, 2 * r + 0.4, 0.01, xyz=(0, 0, -0.005)),
-        ),
-        _link(
-            "bridge_link",
-            _inertial(p.bridge_mass),
-            _visual("bridge_beam", "blue", "box", 0.1, 2 * r + 0.35, 0.06, xyz=(0.0, 0.0, 0.06)),
-        ),
-        _link(
-            "trolley_link",
-            _inertial(p.trolley_mass),
-            _visual("trolley_body", "orange", "box", 0.16, 0.16, 0.06),
-        ),
+    return _chain(
+        "overhead_crane",
+        ["bridge", "trolley"],
+        _link("world"),
+        _visual("runway_left", "steel", "box", *runway, xyz=(0.0, -(r + 0.15), H)),
+        _visual("runway_right", "steel", "box", *runway, xyz=(0.0, r + 0.15, H)),
+        _visual("floor", "ground", "box", 2 * r + 0.4, 2 * r + 0.4, 0.01, xyz=(0, 0, -0.005)),
+        _joint("bridge", "prismatic", (1, 0, 0), r, (0.0, 0.0, H)),
+        _link("bridge_link", _inertial(p.bridge_mass)),
+        _visual("bridge_beam", "blue", "box", 0.1, 2 * r + 0.35, 0.06, xyz=(0.0, 0.0, 0.06)),
+        _joint("trolley", "prismatic", (0, 1, 0), r),
+        _link("trolley_link", _inertial(p.trolley_mass)),
+        _visual("trolley_body", "orange", "box", 0.16, 0.16, 0.06),
+        _joint("sway1", "revolute", (1, 0, 0), _PI / 2),
         _link("sway1_link"),
-        _link(
-            "payload_link",
-            _inertial(p.payload_mass, com=(0.0, 0.0, -L), diag=(Ib, Ib, Ib)),
-            _visual("rope", "dark", "cylinder", 0.004, L, xyz=(0.0, 0.0, -L / 2)),
-            _visual("payload", "red", "sphere", 0.06, xyz=(0.0, 0.0, -L)),
-        ),
-    ]
-    joints = [
-        _joint("bridge", "prismatic", "world", "bridge_link", (1, 0, 0), r, (0.0, 0.0, H)),
-        _joint("trolley", "prismatic", "bridge_link", "trolley_link", (0, 1, 0), r),
-        _joint("sway1", "revolute", "trolley_link", "sway1_link", (1, 0, 0), _PI / 2),
-        _joint("sway2", "revolute", "sway1_link", "payload_link", (0, 1, 0), _PI / 2),
-    ]
-    return _robot("overhead_crane", links, joints, ["bridge", "trolley"])
+        _joint("sway2", "revolute", (0, 1, 0), _PI / 2),
+        _link("payload_link", _inertial(p.payload_mass, com=(0.0, 0.0, -L), diag=(Ib, Ib, Ib))),
+        _visual("rope", "dark", "cylinder", 0.004, L, xyz=(0.0, 0.0, -L / 2)),
+        _visual("payload", "red", "sphere", 0.06, xyz=(0.0, 0.0, -L)),
+    )
 
 
 @_model(SphericalPendulumPuckParams, "upright spherical pendulum on a puck actuated in x and y")
@@ -693,30 +669,23 @@ def _build_spherical_pendulum_puck(
     p: SphericalPendulumPuckParams,
 ) -> tuple[yourdfpy.Robot, list[str]]:
     L, r, h, Ib = p.length, p.travel_half_length, p.pivot_height, p.bob_inertia
-    floor = _visual("floor", "ground", "box", 2 * r + 0.6, 2 * r + 0.6, 0.01, xyz=(0, 0, -0.005))
-    links = [
-        _link("world", None, floor),
+    return _chain(
+        "spherical_pendulum_puck",
+        ["puck_x", "puck_y"],
+        _link("world"),
+        _visual("floor", "ground", "box", 2 * r + 0.6, 2 * r + 0.6, 0.01, xyz=(0, 0, -0.005)),
+        _joint("puck_x", "prismatic", (1, 0, 0), r),
         _link("puck_x_link"),
-        _link(
-            "puck_link",
-            _inertial(p.puck_mass),
-            _visual("puck_body", "blue", "cylinder", 0.15, 0.05, xyz=(0.0, 0.0, 0.025)),
-        ),
+        _joint("puck_y", "prismatic", (0, 1, 0), r),
+        _link("puck_link", _inertial(p.puck_mass)),
+        _visual("puck_body", "blue", "cylinder", 0.15, 0.05, xyz=(0.0, 0.0, 0.025)),
+        _joint("tilt1", "revolute", (1, 0, 0), _PI / 2, (0, 0, h)),
         _link("tilt1_link"),
-        _link(
-            "bob_link",
-            _inertial(p.bob_mass, com=(0.0, 0.0, L), diag=(Ib, Ib, Ib)),
-            _visual("pendulum_rod", "dark", "cylinder", 0.008, L, xyz=(0.0, 0.0, L / 2)),
-            _visual("pendulum_bob", "orange", "sphere", 0.04, xyz=(0.0, 0.0, L)),
-        ),
-    ]
-    joints = [
-        _joint("puck_x", "prismatic", "world", "puck_x_link", (1, 0, 0), r),
-        _joint("puck_y", "prismatic", "puck_x_link", "puck_link", (0, 1, 0), r),
-        _joint("tilt1", "revolute", "puck_link", "tilt1_link", (1, 0, 0), _PI / 2, (0, 0, h)),
-        _joint("tilt2", "revolute", "tilt1_link", "bob_link", (0, 1, 0), _PI / 2),
-    ]
-    return _robot("spherical_pendulum_puck", links, joints, ["puck_x", "puck_y"])
+        _joint("tilt2", "revolute", (0, 1, 0), _PI / 2),
+        _link("bob_link", _inertial(p.bob_mass, com=(0.0, 0.0, L), diag=(Ib, Ib, Ib))),
+        _visual("pendulum_rod", "dark", "cylinder", 0.008, L, xyz=(0.0, 0.0, L / 2)),
+        _visual("pendulum_bob", "orange", "sphere", 0.04, xyz=(0.0, 0.0, L)),
+    )
 
 
 @_model(
@@ -724,31 +693,28 @@ def _build_spherical_pendulum_puck(
 )
 def _build_two_mass_spring(p: TwoMassSpringParams) -> tuple[yourdfpy.Robot, list[str]]:
     r, d = p.travel_half_length, p.spacing
-    coil = _visual(
-        "spring_coil", "green", "cylinder", 0.01, d - 0.1, xyz=(d / 2, 0, 0), rpy=(0, _PI / 2, 0)
+    return _chain(
+        "two_mass_spring",
+        ["mass1"],
+        _link("world"),
+        _visual("wall", "steel", "box", 0.02, 0.3, 0.3, xyz=(-r - 0.15, 0.0, 0.0)),
+        _visual("rail", "ground", "box", 2 * r + d + 0.5, 0.04, 0.01, xyz=(d / 2, 0, -0.055)),
+        _joint("mass1", "prismatic", (1, 0, 0), r),
+        _link("mass1_link", _inertial(p.mass1)),
+        _visual("mass1_body", "blue", "box", 0.1, 0.1, 0.1),
+        _visual(
+            "spring_coil",
+            "green",
+            "cylinder",
+            0.01,
+            d - 0.1,
+            xyz=(d / 2, 0, 0),
+            rpy=(0, _PI / 2, 0),
+        ),
+        _joint("spring", "prismatic", (1, 0, 0), r, (d, 0.0, 0.0)),
+        _link("mass2_link", _inertial(p.mass2)),
+        _visual("mass2_body", "orange", "box", 0.1, 0.1, 0.1),
     )
-    links = [
-        _link(
-            "world",
-            None,
-            _visual("wall", "steel", "box", 0.02, 0.3, 0.3, xyz=(-r - 0.15, 0.0, 0.0)),
-            _visual("rail", "ground", "box", 2 * r + d + 0.5, 0.04, 0.01, xyz=(d / 2, 0, -0.055)),
-        ),
-        _link(
-            "mass1_link",
-            _inertial(p.mass1),
-            _visual("mass1_body", "blue", "box", 0.1, 0.1, 0.1),
-            coil,
-        ),
-        _link(
-            "mass2_link", _inertial(p.mass2), _visual("mass2_body", "orange", "box", 0.1, 0.1, 0.1)
-        ),
-    ]
-    joints = [
-        _joint("mass1", "prismatic", "world", "mass1_link", (1, 0, 0), r),
-        _joint("spring", "prismatic", "mass1_link", "mass2_link", (1, 0, 0), r, (d, 0.0, 0.0)),
-    ]
-    return _robot("two_mass_spring", links, joints, ["mass1"])
 
 
 def _spec(name: str) -> ModelSpec:
@@ -863,11 +829,9 @@ def write_all(directory: str | Path) -> list[Path]:
     """
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, spec in MODELS.items():
-        path = out / f"{name}.urdf"
+    written = [out / f"{name}.urdf" for name in MODELS]
+    for path, spec in zip(written, MODELS.values(), strict=True):
         path.write_bytes(spec.urdf(spec.params_type()).encode("utf-8"))
-        written.append(path)
     return written
 
 
