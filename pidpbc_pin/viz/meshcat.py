@@ -388,10 +388,8 @@ def _motion_boxes(
     robot: Robot, qs: FloatArray, max_frames: int = 200
 ) -> tuple[tuple[FloatArray, FloatArray] | None, tuple[FloatArray, FloatArray] | None]:
     """World bounding boxes (lo, hi) [m] of the moving and of the static visuals over qs."""
-    model = robot.model
-    gmodel = robot.visual_model
-    data = model.createData()
-    gdata = pin.GeometryData(gmodel)
+    model, gmodel = robot.model, robot.visual_model
+    data, gdata = model.createData(), pin.GeometryData(gmodel)
     step = max(1, int(math.ceil(len(qs) / max_frames)))
     sample = list(qs[::step]) + [qs[-1]]
     boxes = [_local_box(g) for g in gmodel.geometryObjects]
@@ -544,14 +542,13 @@ def _samples(
         raise ConfigurationError(f"configurations have shape {qs.shape}; expected (N, {robot.n})")
     if times.shape != (len(qs),):
         raise ConfigurationError(f"{times.size} times for {len(qs)} configurations")
-    if len(qs) > 1:
-        if np.any(np.diff(times) < 0):
-            raise ConfigurationError("times must be non-decreasing")
-        # a set-point change holds two samples at one instant; q is continuous there
-        keep = np.append(np.diff(times) > 0, True)
-        times, qs = times[keep], qs[keep]
+    if np.any(np.diff(times) < 0):
+        raise ConfigurationError("times must be non-decreasing")
+    # a set-point change holds two samples at one instant; q is continuous there
+    keep = np.append(np.diff(times) > 0, True)
+    times, qs = times[keep], qs[keep]
     if len(qs) == 1:
-        return times[:1], qs[:1], rate
+        return times, qs, rate
     span = float(times[-1] - times[0])
     if max_frames is not None and span * fps / rate + 1e-9 >= max_frames:
         rate = span * fps / (max_frames - 1)  # the motion in (max_frames - 1) / fps s of playback
@@ -691,8 +688,7 @@ def _animation(
     of the static scene, since an animation track of MeshCat carries no scale.
     """
     anim = meshcat.animation.Animation(default_framerate=fps)
-    gmodel = viz.visual_model
-    gdata = viz.visual_data
+    gmodel, gdata = viz.visual_model, viz.visual_data
     names = [viz.getViewerNodeName(g, pin.GeometryType.VISUAL) for g in gmodel.geometryObjects]
     for k, q in enumerate(frame_q):
         pin.updateGeometryPlacements(viz.model, viz.data, gmodel, gdata, robot.configuration(q))
