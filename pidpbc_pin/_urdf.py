@@ -322,10 +322,8 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     _check_xacro(root, source)
     if entities:
         notes.append(
-            "expanded the XML entities "
-            + ", ".join(repr(e) for e in entities)
-            + " declared in the DOCTYPE: Pinocchio is given the expanded document, the one "
-            "the checks read"
+            f"expanded the XML entities {', '.join(map(repr, entities))} declared in the "
+            "DOCTYPE: Pinocchio is given the expanded document, the one the checks read"
         )
     ns = strip_default_namespace(root)
     if ns is not None:
@@ -336,9 +334,8 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     if users and root.find("link[@name='world']") is None:
         root.insert(0, ET.Element("link", {"name": "world"}))
         notes.append(
-            "the parent link 'world' of joint(s) "
-            + ", ".join(repr(u) for u in users)
-            + ' is not declared: added <link name="world"/>, the fixed world frame'
+            f"the parent link 'world' of joint(s) {', '.join(map(repr, users))} is not "
+            'declared: added <link name="world"/>, the fixed world frame'
         )
     _name_materials(root, notes)
     _open_limits(root, notes)
@@ -371,15 +368,20 @@ def _name_materials(root: ET.Element, notes: list[str]) -> None:
         )
 
 
+def _as_float(raw: str | None) -> float:
+    """``raw`` as a float; NaN when absent or not a number."""
+    try:
+        return float(raw)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def declared_limit(raw: str | None, key: str) -> float | None:
     """The value of ``<limit key=raw>`` as the library reads it, or None when undeclared:
     absent, not a number (validation reports those), NaN, or an ``effort`` or ``velocity``
     that is negative or zero (placeholders for "no limit": CAD exporters write 0 where the
     user set nothing, and no actuator or joint has a bound of 0)."""
-    try:
-        val = float(raw)  # type: ignore[arg-type]
-    except (TypeError, ValueError):  # absent, not a number
-        return None
+    val = _as_float(raw)
     return None if math.isnan(val) or (key in ("effort", "velocity") and val <= 0.0) else val
 
 
@@ -399,11 +401,8 @@ def _open_limits(root: ET.Element, notes: list[str]) -> None:
             continue
         for key in ("effort", "velocity"):
             raw = limit.get(key)
-            try:  # a zero is undeclared too, without a note; not a number: validation names it
-                negative = float(raw) < 0.0  # type: ignore[arg-type]
-            except (TypeError, ValueError):
-                continue
-            if negative:
+            # a zero is undeclared too, without a note; not a number: validation names it
+            if _as_float(raw) < 0.0:
                 limit.set(key, NO_LIMIT_TEXT)
                 notes.append(
                     f"joint {jname!r} declares a negative {key} limit {raw!r}: taken as "
@@ -611,39 +610,12 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
     return val
 
 
-def check_joint_numbers(
-    joint: ET.Element, jname: str, source: str
-) -> tuple[FloatArray, FloatArray]:
-    """Finite origin, finite nonzero axis, numeric limits with lower <= upper; returns the
-    origin (xyz [m], rpy [rad])."""
-    origin = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
-    axis_el = joint.find("axis")
-    if axis_el is not None and joint.get("type") != "fixed":
-        axis = _numbers(
-            axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source, joint=jname
-        )
-        if not np.any(axis):
-            raise URDFError(
-                f"joint {jname!r} has the zero axis {axis_el.get('xyz')!r}", source, joint=jname
-            )
-    limit = joint.find("limit")
-    if limit is None:
-        return origin
-    lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
-    if lo is not None and hi is not None and lo > hi:
-        raise URDFError(
-            f"joint {jname!r} has limits lower={limit.get('lower')} > upper="
-            f"{limit.get('upper')}; expected lower <= upper",
-            source,
-            joint=jname,
-        )
-    return origin
-
-
 def _check_joint(
     joint: ET.Element, links: set[str], source: str
 ) -> tuple[str, str, str, str, tuple[FloatArray, FloatArray]]:
-    """(name, type, parent link, child link, origin (xyz, rpy)) of a checked joint."""
+    """(name, type, parent link, child link, origin (xyz [m], rpy [rad])) of a joint checked:
+    named, its links declared, one DOF of a supported type, no mimic; a finite origin, a
+    finite nonzero axis, numeric limits with lower <= upper."""
     jname = joint.get("name")
     if not jname:
         raise URDFError("a <joint> has no name attribute", source)
@@ -684,7 +656,27 @@ def _check_joint(
             source,
             joint=jname,
         )
-    return jname, jtype, plink, clink, check_joint_numbers(joint, jname, source)
+    origin = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
+    axis_el = joint.find("axis")
+    if axis_el is not None and jtype != "fixed":
+        axis = _numbers(
+            axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source, joint=jname
+        )
+        if not np.any(axis):
+            raise URDFError(
+                f"joint {jname!r} has the zero axis {axis_el.get('xyz')!r}", source, joint=jname
+            )
+    limit = joint.find("limit")
+    if limit is not None:
+        lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
+        if lo is not None and hi is not None and lo > hi:
+            raise URDFError(
+                f"joint {jname!r} has limits lower={limit.get('lower')} > upper="
+                f"{limit.get('upper')}; expected lower <= upper",
+                source,
+                joint=jname,
+            )
+    return jname, jtype, plink, clink, origin
 
 
 def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo:
@@ -700,16 +692,11 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
         links[lname] = link
     if not links:
         raise URDFError("the URDF has no <link>", source)
-    types: dict[str, str] = {}
-    parents: dict[str, str] = {}
-    origins: dict[str, tuple[FloatArray, FloatArray]] = {}
-    moved: set[str] = set()  # links moved by their own joint
-    for joint in root.findall("joint"):
-        jname, types[jname], parents[jname], clink, origins[jname] = _check_joint(
-            joint, set(links), source
-        )
-        if types[jname] != "fixed":
-            moved.add(clink)
+    joints = [_check_joint(joint, set(links), source) for joint in root.findall("joint")]
+    types = {jname: jtype for jname, jtype, _, _, _ in joints}
+    parents = {jname: plink for jname, _, plink, _, _ in joints}
+    origins = {jname: origin for jname, _, _, _, origin in joints}
+    moved = {clink for _, jtype, _, clink, _ in joints if jtype != "fixed"}  # by their own joint
     inertials = {
         lname: check_inertial(link, source, lname not in moved, notes, inertia_check)
         for lname, link in links.items()
@@ -838,10 +825,9 @@ def check_model_joints(
     it: on the body its parent link belongs to, at that link's frame composed with the
     joint's ``<origin>`` (to :data:`SAME_INERTIA_RTOL` of the largest translation, 1 m at
     least, and of 1 in the rotation)."""
-    moving = [j for j, t in info.joint_types.items() if t != "fixed"]
     scale = max([1.0] + [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()])
     said = _said(messages)
-    for jname in moving:
+    for jname in (j for j, t in info.joint_types.items() if t != "fixed"):
         plink = info.joint_parent[jname]
         if not model.existJointName(jname) or not model.existFrame(plink, pin.FrameType.BODY):
             raise URDFError(
