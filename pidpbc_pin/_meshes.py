@@ -111,9 +111,8 @@ class MeshSandbox:
 
     def __init__(self, roots: Sequence[str], folder: str, max_bytes: int, source: str) -> None:
         self.roots = [os.path.realpath(r) for r in roots if os.path.isdir(r)]
-        self.search = list(roots) + [
-            p for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p
-        ]
+        ros = os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)
+        self.search = [*roots, *filter(None, ros)]  # where package:// and relative names look
         self.folder = folder
         self.max_bytes = int(max_bytes)
         self.source = source
@@ -136,8 +135,7 @@ class MeshSandbox:
 
     def _plain(self, name: str, base: str | None) -> list[str]:
         if name.startswith("package://"):
-            rel = name[len("package://") :]
-            return [os.path.join(d, rel) for d in self.search]
+            return [os.path.join(d, name.removeprefix("package://")) for d in self.search]
         if _SCHEME.match(name) and not re.match(r"^[a-zA-Z]:[\\/]", name):
             raise _Refused(f"the URL scheme {_SCHEME.match(name).group(1)!r} is not read")  # type: ignore[union-attr]
         if os.path.isabs(name):
@@ -404,16 +402,14 @@ def sandbox_geometry(
     with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`. A model without mesh files is
     returned as it is."""
 
-    def read_by_meshcat(path: str) -> bool:
-        return bool(path) and os.path.splitext(path)[1].lower() in (".dae", ".obj", ".stl")
+    def read_by_meshcat(obj: pin.GeometryObject) -> bool:
+        return os.path.splitext(obj.meshPath)[1].lower() in (".dae", ".obj", ".stl")
 
-    if not any(read_by_meshcat(obj.meshPath) for obj in gmodel.geometryObjects):
+    if not any(map(read_by_meshcat, gmodel.geometryObjects)):
         return gmodel  # primitives or loaded geometry only: nothing is read from a file
     out = gmodel.copy()
-    for obj in out.geometryObjects:
+    for obj in filter(read_by_meshcat, out.geometryObjects):
         path = obj.meshPath
-        if not read_by_meshcat(path):
-            continue
         real = os.path.realpath(path)
         box = MeshSandbox([*roots, os.path.dirname(real)], folder, max_bytes, source)
         try:

@@ -503,9 +503,8 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
         raw = given.get(k, "0")
         val = _float(raw, f"link {name!r} has a non-numeric inertia {k}={raw!r}", source, link=name)
         if not math.isfinite(val):
-            raise URDFError(
-                f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
-            )
+            why = f"link {name!r} has a non-finite inertia {k}={raw!r}"
+            raise URDFError(why, source, link=name)
         tensor[i, j] = tensor[j, i] = val
     return Inertial(mass, xyz, rpy_matrix(rpy), tensor)
 
@@ -531,16 +530,14 @@ def check_inertial(
     """
     name = link.get("name", "?")
     inl = read_inertial(link, source)
-    if inl is None:
-        return None
+    if inl is None or not np.any(inl.inertia) or (inl.mass == 0.0 and fixed):
+        return inl  # no inertial, no inertia, or a massless frame merged into its parent
     tensor = inl.inertia
     moments = "(ixx, iyy, izz = {:.6g}, {:.6g}, {:.6g})".format(*np.diag(tensor))
     if np.min(np.diag(tensor)) < 0.0 and not fixed:
         problem: str | None = (
             f"link {name!r} has a negative principal moment {moments}: not physical"
         )
-    elif not np.any(tensor) or (inl.mass == 0.0 and fixed):
-        return inl
     elif inl.mass == 0.0:
         problem = (
             f"link {name!r} has mass 0 but a nonzero inertia tensor {moments}: a body that "
@@ -619,42 +616,34 @@ def _check_joint(
     jname = joint.get("name")
     if not jname:
         raise URDFError("a <joint> has no name attribute", source)
+
+    def bad(why: str, link: str | None = None) -> URDFError:  # the error naming the joint
+        return URDFError(f"joint {jname!r} {why}", source, joint=jname, link=link)
+
     jtype = joint.get("type", "")
     ends: list[str] = []
     for role in ("parent", "child"):
         end = joint.find(role)
         lname = end.get("link") if end is not None else None
         if lname is None:
-            raise URDFError(f"joint {jname!r} has no <{role} link=...>", source, joint=jname)
+            raise bad(f"has no <{role} link=...>")
         ends.append(lname)
         if lname not in links:
-            raise URDFError(
-                f"joint {jname!r} names {role} link {lname!r}, which does not exist",
-                source,
-                joint=jname,
-                link=lname,
-            )
+            raise bad(f"names {role} link {lname!r}, which does not exist", lname)
     plink, clink = ends
     if jtype in _OUTSIDE_TYPES:
-        raise URDFError(
-            f"joint {jname!r} is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC "
-            "class needs one-DOF joints whose actuators act on joint coordinates (A1)",
-            source,
-            joint=jname,
+        raise bad(
+            f"is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC class needs one-DOF "
+            "joints whose actuators act on joint coordinates (A1)"
         )
     if jtype not in _SUPPORTED_TYPES:
-        raise URDFError(
-            f"joint {jname!r} has unknown type {jtype!r}; expected one of "
-            + ", ".join(sorted(_SUPPORTED_TYPES)),
-            source,
-            joint=jname,
+        raise bad(
+            f"has unknown type {jtype!r}; expected one of {', '.join(sorted(_SUPPORTED_TYPES))}"
         )
     if joint.find("mimic") is not None:
-        raise URDFError(
-            f"joint {jname!r} is a mimic joint: it couples coordinates by a constraint, "
-            "which is outside the class of Romero et al. 2018 (independent coordinates)",
-            source,
-            joint=jname,
+        raise bad(
+            "is a mimic joint: it couples coordinates by a constraint, which is outside the "
+            "class of Romero et al. 2018 (independent coordinates)"
         )
     origin = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
     axis_el = joint.find("axis")
@@ -663,18 +652,14 @@ def _check_joint(
             axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source, joint=jname
         )
         if not np.any(axis):
-            raise URDFError(
-                f"joint {jname!r} has the zero axis {axis_el.get('xyz')!r}", source, joint=jname
-            )
+            raise bad(f"has the zero axis {axis_el.get('xyz')!r}")
     limit = joint.find("limit")
     if limit is not None:
         lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
         if lo is not None and hi is not None and lo > hi:
-            raise URDFError(
-                f"joint {jname!r} has limits lower={limit.get('lower')} > upper="
-                f"{limit.get('upper')}; expected lower <= upper",
-                source,
-                joint=jname,
+            raise bad(
+                f"has limits lower={limit.get('lower')} > upper={limit.get('upper')}; expected "
+                "lower <= upper"
             )
     return jname, jtype, plink, clink, origin
 
@@ -684,12 +669,9 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
     (``inertia_check``: see :func:`check_inertial`)."""
     inertia_check = check_inertia_option(inertia_check)
     root, xml, notes = normalise(text, source)
-    links: dict[str, ET.Element] = {}
-    for link in root.findall("link"):
-        lname = link.get("name")
-        if not lname:
-            raise URDFError("a <link> has no name attribute", source)
-        links[lname] = link
+    links = {link.get("name", ""): link for link in root.findall("link")}
+    if "" in links:
+        raise URDFError("a <link> has no name attribute", source)
     if not links:
         raise URDFError("the URDF has no <link>", source)
     joints = [_check_joint(joint, set(links), source) for joint in root.findall("joint")]
@@ -798,9 +780,7 @@ def check_model_inertias(
         body = pin.Inertia(inl.mass, inl.com, 0.5 * (tensor + tensor.T))
         expected[frame.parentJoint] = expected[frame.parentJoint] + frame.placement.act(body)
         links[frame.parentJoint].append(lname)
-    scale = max(
-        [1e-300] + [float(np.max(np.abs(i.matrix()))) for i in (*expected, *model.inertias)]
-    )
+    scale = max(1e-300, float(np.max(np.abs([i.matrix() for i in (*expected, *model.inertias)]))))
     for j in range(model.njoints):
         got, want = model.inertias[j], expected[j]
         if np.max(np.abs(got.matrix() - want.matrix())) <= SAME_INERTIA_RTOL * scale:

@@ -192,12 +192,9 @@ class _RecordingWindow:
 
     def commands(self) -> list[bytes]:
         """Scene commands in tree order, animations last (they refer to the nodes)."""
-        scene: list[bytes] = []
-        animations: list[bytes] = []
-        for node in self.tree.walk():  # object, its properties in order, then its transform
-            scene += [c for c in (node.object, *node.properties, node.transform) if c is not None]
-            animations += [node.animation] if node.animation is not None else []
-        return scene + animations
+        nodes = list(self.tree.walk())  # each: its object, its properties in order, its transform
+        scene = [c for n in nodes for c in (n.object, *n.properties, n.transform) if c is not None]
+        return scene + [n.animation for n in nodes if n.animation is not None]
 
     def get_scene(self) -> str:  # what meshcat.Visualizer.static_html() asks its window for
         return "".join(_page(self.commands()))
@@ -340,10 +337,8 @@ class CameraView:
         """
         target = np.asarray(self.target)
         offset = np.asarray(self.position) - target
-        shift = np.eye(4)
-        shift[:3, 3] = -target
         for node in ("/meshcat", "/Grid", "/Axes"):
-            vis[node].set_transform(shift)
+            vis[node].set_transform(pin.SE3(np.eye(3), -target).homogeneous)
         vis["/Cameras/default"].set_transform(np.eye(4))
         camera = vis["/Cameras/default/rotated/<object>"]
         camera.set_property("position", [float(offset[0]), float(offset[2]), float(-offset[1])])
@@ -880,8 +875,6 @@ def play(
     for _ in range(max(int(repeat), 1)):
         start = time.perf_counter()
         for tk, qk in zip(frame_t, frame_q, strict=False):
-            delay = start + (tk - frame_t[0]) / rate - time.perf_counter()
-            if delay > 0:
-                time.sleep(delay)
+            time.sleep(max(start + (tk - frame_t[0]) / rate - time.perf_counter(), 0.0))
             viz.display(robot.configuration(qk))
     return viz
