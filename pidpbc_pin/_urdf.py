@@ -875,12 +875,10 @@ def visual_meshes(
 def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source: str) -> None:
     """Replace a visual's geometry (and origin) by the primitive of its link's inertia: the
     one drawing of a mesh that is missing or refused (an unreadable inertial: no mass)."""
-    try:
+    inl = None
+    with contextlib.suppress(URDFError):
         inl = read_inertial(link, source)
-    except URDFError:
-        inl = None
-    if inl is None:
-        inl = Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
+    inl = inl or Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
     kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
 
     def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly

@@ -28,6 +28,7 @@ where M(q) would otherwise be singular somewhere in the joint range.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import sys
 from collections.abc import Callable, Mapping, Sequence
@@ -369,19 +370,18 @@ class ModelSpec:
         valid = self.parameter_names
         values = {}
         for key, value in (overrides or {}).items():
+            bad = functools.partial(ModelParameterError, self.name, key, valid_parameters=valid)
             if key not in valid:
-                raise ModelParameterError(self.name, key, "unknown parameter", valid)
+                raise bad("unknown parameter")
             try:
                 x = float(value)
             except (TypeError, ValueError) as exc:
-                raise ModelParameterError(
-                    self.name, key, f"expected a number, got {value!r}", valid
-                ) from exc
+                raise bad(f"expected a number, got {value!r}") from exc
             if not math.isfinite(x):
-                raise ModelParameterError(self.name, key, f"must be finite, got {x!r}", valid)
+                raise bad(f"must be finite, got {x!r}")
             sign = "" if key in _ANY_FINITE else ">=" if key in _NONNEGATIVE else ">"
             if (sign and x < 0.0) or (sign == ">" and x == 0.0):
-                raise ModelParameterError(self.name, key, f"must be {sign} 0, got {x!r}", valid)
+                raise bad(f"must be {sign} 0, got {x!r}")
             values[key] = x
         return self.params_type(**values)
 
