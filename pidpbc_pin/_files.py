@@ -220,36 +220,33 @@ def _checked(path: object, argument: str, create_parents: bool) -> tuple[str, st
         raise ConfigurationError(f"{argument} is empty ({text!r}); give a file path")
     if "\0" in text:
         raise ConfigurationError(f"{argument} contains a NUL character: {text!r}")
+
+    def bad(why: str) -> ConfigurationError:  # the error naming the argument and its value
+        return ConfigurationError(f"{argument} = {text!r}{why}")
+
     if os.path.isdir(text):
-        raise ConfigurationError(f"{argument} = {text!r} is a folder; give a file path")
+        raise bad(" is a folder; give a file path")
     real = os.path.realpath(text)  # a symlink resolved
     # an existing device, FIFO or socket is written directly, never replaced
     if os.path.exists(real) and not os.path.isfile(real):  # its folder need not be writable
         if not os.access(real, os.W_OK):
-            raise ConfigurationError(f"{argument} = {text!r} is not writable")
+            raise bad(" is not writable")
         return text, real, True
     parent = os.path.dirname(real)
     if not os.path.isdir(parent):
         if os.path.exists(parent):
-            raise ConfigurationError(
-                f"{argument} = {text!r}: {parent!r} is a file, not a folder; accepted: a path "
-                "inside a writable folder"
+            raise bad(
+                f": {parent!r} is a file, not a folder; accepted: a path inside a writable folder"
             )
         if not create_parents:
-            raise ConfigurationError(
-                f"{argument} = {text!r}: the folder {parent!r} does not exist; create it first"
-            )
+            raise bad(f": the folder {parent!r} does not exist; create it first")
         try:
             os.makedirs(parent, exist_ok=True)
         except OSError as exc:
-            raise ConfigurationError(
-                f"{argument} = {text!r}: cannot create the folder {parent!r} "
-                f"({exc.strerror or exc})"
-            ) from exc
+            raise bad(f": cannot create the folder {parent!r} ({exc.strerror or exc})") from exc
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigurationError(
-            f"{argument} = {text!r}: the folder {parent!r} is not writable; accepted: a path "
-            "inside a writable folder"
+        raise bad(
+            f": the folder {parent!r} is not writable; accepted: a path inside a writable folder"
         )
     return text, real, False
 

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import codecs
 import contextlib
+import functools
 import inspect
 import itertools
 import math
@@ -809,12 +810,11 @@ def check_model_joints(
     said = _said(messages)
     for jname in (j for j, t in info.joint_types.items() if t != "fixed"):
         plink = info.joint_parent[jname]
+        bad = functools.partial(URDFError, source=source, joint=jname)
         if not model.existJointName(jname) or not model.existFrame(plink, pin.FrameType.BODY):
-            raise URDFError(
+            raise bad(
                 f"Pinocchio's model has no joint {jname!r} on link {plink!r} although the file "
-                f"declares it (urdfdom: {said})",
-                source,
-                joint=jname,
+                f"declares it (urdfdom: {said})"
             )
         jid = model.getJointId(jname)
         frame = model.frames[model.getFrameId(plink, pin.FrameType.BODY)]
@@ -827,14 +827,12 @@ def check_model_joints(
             and np.max(np.abs(got.rotation - want.rotation)) <= SAME_INERTIA_RTOL
         )
         if not same:
-            raise URDFError(
+            raise bad(
                 f"Pinocchio placed joint {jname!r} elsewhere than the file's checks read it: "
                 f"at {_vec(got.translation)} on the body of joint "
                 f"{model.names[model.parents[jid]]!r} in Pinocchio's model, at "
                 f"{_vec(want.translation)} on the body of joint "
-                f"{model.names[frame.parentJoint]!r} in the file (urdfdom: {said})",
-                source,
-                joint=jname,
+                f"{model.names[frame.parentJoint]!r} in the file (urdfdom: {said})"
             )
 
 
