@@ -262,8 +262,7 @@ class MeshSandbox:
         inside = {e for h in holders for e in h.iter() if e is not h}
         refs = [e for e in root.iter() if e in inside and "init_from" in _local(e.tag)]
         for init in refs:
-            ref = next((c for c in init if _local(c.tag) == "ref"), None)  # COLLADA 1.5
-            holder = ref if ref is not None else init
+            holder = next((c for c in init if _local(c.tag) == "ref"), init)  # COLLADA 1.5 <ref>
             name = (holder.text or "").strip()
             copy = self.texture(name, base, where, owner) if name else None
             parent = parents[init]

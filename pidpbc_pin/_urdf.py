@@ -491,15 +491,13 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
     if inertial is None:
         return None
     xyz, rpy = _origin(inertial.find("origin"), f"link {name!r} inertial", source, link=name)
-    mass_el = inertial.find("mass")
-    raw = mass_el.get("value", "0") if mass_el is not None else "0"
+    raw = getattr(inertial.find("mass"), "attrib", {}).get("value", "0")
     mass = _float(raw, f"link {name!r} has a non-numeric mass {raw!r}", source, link=name)
     if not math.isfinite(mass) or mass < 0.0:
         why = f"link {name!r} has mass {mass}: a mass must be finite and >= 0"
         raise URDFError(why, source, link=name)
     tensor = np.zeros((3, 3))
-    inertia = inertial.find("inertia")
-    given = inertia.attrib if inertia is not None else {}
+    given = getattr(inertial.find("inertia"), "attrib", {})
     for k, (i, j) in _TENSOR_ENTRIES.items():
         raw = given.get(k, "0")
         val = _float(raw, f"link {name!r} has a non-numeric inertia {k}={raw!r}", source, link=name)
