@@ -45,7 +45,7 @@ import time
 import zipfile
 import zlib
 from collections.abc import Callable, Iterator
-from typing import IO, TYPE_CHECKING, Any, Literal, TypeAlias, TypedDict, overload
+from typing import IO, TYPE_CHECKING, Any, Literal, TypeAlias, overload
 
 import numpy as np
 from numpy.lib import format as npy_format
@@ -59,7 +59,6 @@ except ImportError:  # pragma: no cover - Windows
 
 if TYPE_CHECKING:
     from numpy.lib.npyio import NpzFile
-    from typing_extensions import Unpack
 
 #: A file path as the writers and readers take it (anything else is refused at run time).
 StrPath: TypeAlias = "str | os.PathLike[str]"
@@ -284,22 +283,25 @@ def _replacing(
         os.close(fd)  # the lock goes with it
 
 
-class _WriteOptions(TypedDict, total=False):
-    """The keyword arguments of :func:`atomic_write`, whatever its mode."""
-
-    argument: str
-    create_parents: bool
-    encoding: str | None
-    newline: str | None
-
-
 @overload
 def atomic_write(
-    path: StrPath, mode: Literal["w"] = "w", **options: Unpack[_WriteOptions]
+    path: StrPath,
+    mode: Literal["w"] = "w",
+    *,
+    argument: str = "path",
+    create_parents: bool = False,
+    encoding: str | None = "utf-8",
+    newline: str | None = None,
 ) -> contextlib.AbstractContextManager[IO[str]]: ...
 @overload
 def atomic_write(
-    path: StrPath, mode: Literal["wb"], **options: Unpack[_WriteOptions]
+    path: StrPath,
+    mode: Literal["wb"],
+    *,
+    argument: str = "path",
+    create_parents: bool = False,
+    encoding: str | None = "utf-8",
+    newline: str | None = None,
 ) -> contextlib.AbstractContextManager[IO[bytes]]: ...
 @contextlib.contextmanager
 def atomic_write(

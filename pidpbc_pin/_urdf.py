@@ -110,8 +110,8 @@ _OUTSIDE_TYPES = {
     "planar": "a planar joint has 3 DOF",
     "spherical": "a spherical joint has 3 DOF",
 }
-#: Byte-order marks (UTF-32's first: UTF-32 LE's starts with UTF-16 LE's), then the first
-#: bytes ``<?`` of a UTF-16 file without one (kept): the encoding each says.
+#: Byte-order marks and the encodings they say (UTF-32's first: UTF-32 LE's starts with
+#: UTF-16 LE's); they are removed before decoding.
 _BOMS = {
     codecs.BOM_UTF32_LE: "utf-32-le",
     codecs.BOM_UTF32_BE: "utf-32-be",
@@ -119,6 +119,7 @@ _BOMS = {
     codecs.BOM_UTF16_LE: "utf-16-le",
     codecs.BOM_UTF16_BE: "utf-16-be",
 }
+#: The first bytes ``<?`` of a UTF-16 file without a byte-order mark (kept).
 _UNMARKED_UTF16 = {b"\x00<\x00?": "utf-16-be", b"<\x00?\x00": "utf-16-le"}
 _DECLARATION = re.compile(r"^\s*<\?xml\b[^>]*\?>", re.S)
 _DOCTYPE = re.compile(r"<!DOCTYPE\b", re.I)
