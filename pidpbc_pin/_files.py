@@ -35,6 +35,7 @@ touched.
 from __future__ import annotations
 
 import contextlib
+import functools
 import math
 import os
 import re
@@ -113,8 +114,7 @@ def clean_stale_temporaries(target: str, *, now: float | None = None) -> list[st
     """
     if fcntl is None:  # pragma: no cover - Windows
         return []
-    folder = os.path.dirname(os.path.abspath(target))
-    base = os.path.basename(target)
+    folder, base = os.path.split(os.path.abspath(target))
     suffix = re.escape(os.path.splitext(base)[1])
     pattern = re.compile(TEMPORARY_PATTERN.format(name=re.escape(base), suffix=suffix))
     now = time.time() if now is None else now
@@ -219,39 +219,33 @@ def _checked(path: object, argument: str, create_parents: bool) -> tuple[str, st
         raise ConfigurationError(f"{argument} is empty ({text!r}); give a file path")
     if "\0" in text:
         raise ConfigurationError(f"{argument} contains a NUL character: {text!r}")
+
+    def bad(why: str) -> ConfigurationError:  # the error naming the argument and its value
+        return ConfigurationError(f"{argument} = {text!r}{why}")
+
     if os.path.isdir(text):
-        raise ConfigurationError(f"{argument} = {text!r} is a folder; give a file path")
+        raise bad(" is a folder; give a file path")
     real = os.path.realpath(text)  # a symlink resolved
-    try:  # an existing device, FIFO or socket is written directly, never replaced
-        direct = not stat.S_ISREG(os.stat(real).st_mode)
-    except OSError:
-        direct = False
-    if direct:  # its folder need not be writable
+    # an existing device, FIFO or socket is written directly, never replaced
+    if os.path.exists(real) and not os.path.isfile(real):  # its folder need not be writable
         if not os.access(real, os.W_OK):
-            raise ConfigurationError(f"{argument} = {text!r} is not writable")
+            raise bad(" is not writable")
         return text, real, True
     parent = os.path.dirname(real)
     if not os.path.isdir(parent):
         if os.path.exists(parent):
-            raise ConfigurationError(
-                f"{argument} = {text!r}: {parent!r} is a file, not a folder; accepted: a path "
-                "inside a writable folder"
+            raise bad(
+                f": {parent!r} is a file, not a folder; accepted: a path inside a writable folder"
             )
         if not create_parents:
-            raise ConfigurationError(
-                f"{argument} = {text!r}: the folder {parent!r} does not exist; create it first"
-            )
+            raise bad(f": the folder {parent!r} does not exist; create it first")
         try:
             os.makedirs(parent, exist_ok=True)
         except OSError as exc:
-            raise ConfigurationError(
-                f"{argument} = {text!r}: cannot create the folder {parent!r} "
-                f"({exc.strerror or exc})"
-            ) from exc
+            raise bad(f": cannot create the folder {parent!r} ({exc.strerror or exc})") from exc
     if not os.access(parent, os.W_OK | os.X_OK):
-        raise ConfigurationError(
-            f"{argument} = {text!r}: the folder {parent!r} is not writable; accepted: a path "
-            "inside a writable folder"
+        raise bad(
+            f": the folder {parent!r} is not writable; accepted: a path inside a writable folder"
         )
     return text, real, False
 
@@ -486,9 +480,7 @@ def read_npz(
         max_bytes = MAX_NPZ_BYTES
     elif isinstance(max_bytes, bool) or not isinstance(max_bytes, int) or max_bytes <= 0:
         raise ConfigurationError(f"max_bytes must be a positive int, got {max_bytes!r}")
-
-    def fail(reason: str) -> TrajectoryFileError:
-        return TrajectoryFileError(text, reason)
+    fail = functools.partial(TrajectoryFileError, text)  # fail(reason): the error to raise
 
     broken = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
     if not os.path.isfile(text):

@@ -43,7 +43,7 @@ import urllib.parse
 import warnings
 import weakref
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -84,6 +84,8 @@ IMAGE_MAGIC: dict[bytes, str] = {
 
 #: Keywords of an OBJ material (``.mtl``) line that name a texture file (its last word).
 _MTL_MAPS = re.compile(r"^\s*(map_\w+|bump|disp|decal|refl|norm)\s", re.IGNORECASE)
+#: An OBJ line naming material files (``mtllib a.mtl b.mtl``).
+_MTLLIB = re.compile(r"^\s*mtllib(?:\s|$)")
 #: Open for reading without waiting (a FIFO swapped in after the check) or following a link.
 _READ_FLAGS = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOFOLLOW", 0)
 _SCHEME = re.compile(r"^([a-zA-Z][a-zA-Z0-9+.-]*):")
@@ -109,9 +111,8 @@ class MeshSandbox:
 
     def __init__(self, roots: Sequence[str], folder: str, max_bytes: int, source: str) -> None:
         self.roots = [os.path.realpath(r) for r in roots if os.path.isdir(r)]
-        self.search = list(roots) + [
-            p for p in os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep) if p
-        ]
+        ros = os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)
+        self.search = [*roots, *filter(None, ros)]  # where package:// and relative names look
         self.folder = folder
         self.max_bytes = int(max_bytes)
         self.source = source
@@ -134,8 +135,7 @@ class MeshSandbox:
 
     def _plain(self, name: str, base: str | None) -> list[str]:
         if name.startswith("package://"):
-            rel = name[len("package://") :]
-            return [os.path.join(d, rel) for d in self.search]
+            return [os.path.join(d, name.removeprefix("package://")) for d in self.search]
         if _SCHEME.match(name) and not re.match(r"^[a-zA-Z]:[\\/]", name):
             raise _Refused(f"the URL scheme {_SCHEME.match(name).group(1)!r} is not read")  # type: ignore[union-attr]
         if os.path.isabs(name):
@@ -154,11 +154,9 @@ class MeshSandbox:
         """
         found: list[str] = []
         for cand in self._candidates(name, base):
-            if not os.path.lexists(cand):
+            if not os.path.exists(cand):  # missing, or a dangling link: nothing to read
                 continue
             real = os.path.realpath(cand)
-            if not os.path.exists(real):  # a dangling link: nothing to read
-                continue
             found.append(real)
             if _inside(real, self.roots):
                 self.check_file(real)
@@ -168,19 +166,17 @@ class MeshSandbox:
         roots = ", ".join(self.roots) or "none: pass package_dirs=[...]"
         raise _Refused(f"it resolves to {found[0]!r}, outside the allowed folders ({roots})")
 
-    def check_file(self, real: str) -> os.stat_result:
-        """``stat`` of ``real``, refused unless a regular file of at most ``max_bytes``
-        (nothing is opened: a huge sparse file costs one system call)."""
-        return self._check_stat(real, os.stat(real))
-
-    def _check_stat(self, real: str, st: os.stat_result) -> os.stat_result:
+    def check_file(self, real: str, st: os.stat_result | None = None) -> None:
+        """Refuse ``real`` unless a regular file of at most ``max_bytes``, judged by ``st``
+        (default: its ``stat``; nothing is opened: a huge sparse file costs one system
+        call)."""
+        st = os.stat(real) if st is None else st
         if not stat.S_ISREG(st.st_mode):
             raise _Refused(f"{real!r} is not a regular file")
         if st.st_size > self.max_bytes:
             raise _Refused(
                 f"{real!r} has {st.st_size} bytes, more than max_mesh_bytes = {self.max_bytes}"
             )
-        return st
 
     def _read(self, real: str) -> bytes:
         """The file's bytes, at most ``max_bytes`` (it may have changed since the check)."""
@@ -189,7 +185,7 @@ class MeshSandbox:
         except OSError as exc:
             raise _Refused(f"{real!r} cannot be read ({exc.strerror or exc})") from exc
         with os.fdopen(fd, "rb") as f:
-            self._check_stat(real, os.fstat(f.fileno()))  # what was opened, not the name
+            self.check_file(real, os.fstat(f.fileno()))  # what was opened, not the name
             data = f.read(self.max_bytes + 1)
         if len(data) > self.max_bytes:
             raise _Refused(f"{real!r} has more than max_mesh_bytes = {self.max_bytes} bytes")
@@ -206,18 +202,6 @@ class MeshSandbox:
         )
 
     # ------------------------------------------------------------------ meshes
-    def mesh(self, name: str, link: str) -> str | None:
-        """The path of the sanitised copy of the URDF mesh ``name`` of ``link``.
-
-        Returns:
-            ``None`` when no such file exists anywhere (left to the missing-mesh path).
-
-        Raises:
-            _Refused: the mesh exists but is not allowed.
-        """
-        real = self.resolve(name)
-        return None if real is None else self.copy(real, f"mesh {name!r} (link {link!r})")
-
     def copy(self, real: str, owner: str) -> str:
         """The path of the sanitised copy of the mesh file ``real`` (its references
         resolved beside it, within the roots), refused unless of a format of
@@ -231,10 +215,9 @@ class MeshSandbox:
             return self._copies[real]
         data = self._read(real)
         where = self.new_dir()
-        if suffix == ".dae":
-            data = self._collada(data, os.path.dirname(real), where, owner)
-        elif suffix == ".obj":
-            data = self._obj(data, os.path.dirname(real), where, owner)
+        rewrite = {".dae": self._collada, ".obj": self._obj}.get(suffix)
+        if rewrite is not None:  # the files it names copied beside it
+            data = rewrite(data, os.path.dirname(real), where, owner)
         copy = os.path.join(where, "mesh" + suffix)
         Path(copy).write_bytes(data)
         self._copies[real] = copy
@@ -279,8 +262,7 @@ class MeshSandbox:
         inside = {e for h in holders for e in h.iter() if e is not h}
         refs = [e for e in root.iter() if e in inside and "init_from" in _local(e.tag)]
         for init in refs:
-            ref = next((c for c in init if _local(c.tag) == "ref"), None)  # COLLADA 1.5
-            holder = ref if ref is not None else init
+            holder = next((c for c in init if _local(c.tag) == "ref"), init)  # COLLADA 1.5 <ref>
             name = (holder.text or "").strip()
             copy = self.texture(name, base, where, owner) if name else None
             parent = parents[init]
@@ -300,17 +282,13 @@ class MeshSandbox:
 
     def _obj(self, data: bytes, base: str, where: str, owner: str) -> bytes:
         """The OBJ text with each ``mtllib`` copied (and sanitised) or its line removed."""
-        out: list[str] = []
-        for line in data.decode("latin-1").splitlines(keepends=True):
-            words = line.split()
-            if not words or words[0] != "mtllib":
-                out.append(line)
-                continue
-            copies = [self._material(name, base, where, owner) for name in words[1:]]
+
+        def mtllib(line: str) -> str:
+            copies = [self._material(name, base, where, owner) for name in line.split()[1:]]
             names = [c for c in copies if c is not None]
-            if names:
-                out.append("mtllib " + " ".join(names) + "\n")
-        return "".join(out).encode("latin-1")
+            return "mtllib " + " ".join(names) + "\n" if names else ""
+
+        return _rewritten(data, _MTLLIB, mtllib).encode("latin-1")
 
     def _material(self, name: str, base: str, where: str, owner: str) -> str | None:
         try:
@@ -318,18 +296,22 @@ class MeshSandbox:
         except _Refused as exc:
             self.warn("material", name, owner, str(exc), "left out")
             return None
-        out: list[str] = []
-        for line in data.decode("latin-1").splitlines(keepends=True):
-            if not _MTL_MAPS.match(line):
-                out.append(line)
-                continue
+
+        def texture_map(line: str) -> str:
             head, _, image = line.rstrip("\r\n").rpartition(" ")
             copy = self.texture(image, os.path.dirname(real), where, f"material {name!r}")
-            if copy is not None:
-                out.append(f"{head} {copy}\n")
+            return "" if copy is None else f"{head} {copy}\n"
+
         copy = f"material{len(os.listdir(where)):03d}.mtl"
-        Path(where, copy).write_text("".join(out), encoding="latin-1")
+        Path(where, copy).write_text(_rewritten(data, _MTL_MAPS, texture_map), encoding="latin-1")
         return copy
+
+
+def _rewritten(data: bytes, pattern: re.Pattern[str], rewrite: Callable[[str], str]) -> str:
+    """The Latin-1 text of ``data`` with each line that ``pattern`` matches replaced by
+    ``rewrite(line)`` (``""``: left out)."""
+    lines = data.decode("latin-1").splitlines(keepends=True)
+    return "".join(rewrite(line) if pattern.match(line) else line for line in lines)
 
 
 def _local(tag: object) -> str:
@@ -348,8 +330,9 @@ def sandbox_visuals(
     for link, visual, geom, mesh in _urdf.visual_meshes(root):
         lname = link.get("name", "?")
         name = mesh.get("filename", "")
-        try:
-            copy = box.mesh(name, lname)
+        try:  # a mesh that exists nowhere is left to confine()
+            real = box.resolve(name)
+            copy = None if real is None else box.copy(real, f"mesh {name!r} (link {lname!r})")
         except (_Refused, OSError) as exc:
             box.warn("mesh", name, f"link {lname!r}", str(exc), "drawn as a primitive")
             _urdf.to_primitive(link, visual, geom, source)
@@ -418,16 +401,14 @@ def sandbox_geometry(
     with a :class:`~pidpbc_pin.errors.MeshRefusedWarning`. A model without mesh files is
     returned as it is."""
 
-    def read_by_meshcat(path: str) -> bool:
-        return bool(path) and os.path.splitext(path)[1].lower() in (".dae", ".obj", ".stl")
+    def read_by_meshcat(obj: pin.GeometryObject) -> bool:
+        return os.path.splitext(obj.meshPath)[1].lower() in (".dae", ".obj", ".stl")
 
-    if not any(read_by_meshcat(obj.meshPath) for obj in gmodel.geometryObjects):
+    if not any(map(read_by_meshcat, gmodel.geometryObjects)):
         return gmodel  # primitives or loaded geometry only: nothing is read from a file
     out = gmodel.copy()
-    for obj in out.geometryObjects:
+    for obj in filter(read_by_meshcat, out.geometryObjects):
         path = obj.meshPath
-        if not read_by_meshcat(path):
-            continue
         real = os.path.realpath(path)
         box = MeshSandbox([*roots, os.path.dirname(real)], folder, max_bytes, source)
         try:

@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import codecs
 import contextlib
+import functools
 import inspect
 import itertools
 import math
@@ -109,13 +110,17 @@ _OUTSIDE_TYPES = {
     "planar": "a planar joint has 3 DOF",
     "spherical": "a spherical joint has 3 DOF",
 }
-_BOMS = (
-    (codecs.BOM_UTF32_LE, "utf-32-le"),
-    (codecs.BOM_UTF32_BE, "utf-32-be"),
-    (codecs.BOM_UTF8, "utf-8"),
-    (codecs.BOM_UTF16_LE, "utf-16-le"),
-    (codecs.BOM_UTF16_BE, "utf-16-be"),
-)
+#: Byte-order marks and the encodings they say (UTF-32's first: UTF-32 LE's starts with
+#: UTF-16 LE's); they are removed before decoding.
+_BOMS = {
+    codecs.BOM_UTF32_LE: "utf-32-le",
+    codecs.BOM_UTF32_BE: "utf-32-be",
+    codecs.BOM_UTF8: "utf-8",
+    codecs.BOM_UTF16_LE: "utf-16-le",
+    codecs.BOM_UTF16_BE: "utf-16-be",
+}
+#: The first bytes ``<?`` of a UTF-16 file without a byte-order mark (kept).
+_UNMARKED_UTF16 = {b"\x00<\x00?": "utf-16-be", b"<\x00?\x00": "utf-16-le"}
 _DECLARATION = re.compile(r"^\s*<\?xml\b[^>]*\?>", re.S)
 _DOCTYPE = re.compile(r"<!DOCTYPE\b", re.I)
 _ROOT_START = re.compile(r"<robot\b")
@@ -148,34 +153,29 @@ def short_source(urdf: str) -> str:
 # ---------------------------------------------------------------------------- decoding
 def decode_xml_bytes(data: bytes, source: str) -> str:
     """Decode the bytes of an XML file as the XML specification says (BOM, declaration)."""
-    encoding = None
-    for bom, name in _BOMS:
-        if data.startswith(bom):
-            encoding, data = name, data[len(bom) :]
-            break
+    bom = next((b for b in _BOMS if data.startswith(b)), b"")
+    data = data[len(bom) :]
+    encoding = _BOMS.get(bom) or next(
+        (e for start, e in _UNMARKED_UTF16.items() if data.startswith(start)), None
+    )
     if encoding is None:
-        if data.startswith(b"\x00<\x00?"):
-            encoding = "utf-16-be"
-        elif data.startswith(b"<\x00?\x00"):
-            encoding = "utf-16-le"
-        else:
-            match = _DECLARED_ENCODING.match(data)
-            encoding = match.group(1).decode("ascii") if match else "utf-8"
-            if b"\x00" in data:
-                raise URDFError(
-                    "the file is binary (it contains NUL bytes and no UTF-16/32 byte-order "
-                    "mark), not a URDF text file",
-                    source,
-                )
-            try:
-                codec = codecs.lookup(encoding)
-            except LookupError:
-                why = f"the XML declaration names the unknown encoding {encoding!r}"
-                raise URDFError(why, source) from None
-            if codec.name.startswith(("utf-16", "utf-32")):
-                # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
-                # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
-                encoding = "utf-8"
+        match = _DECLARED_ENCODING.match(data)
+        encoding = match.group(1).decode("ascii") if match else "utf-8"
+        if b"\x00" in data:
+            raise URDFError(
+                "the file is binary (it contains NUL bytes and no UTF-16/32 byte-order "
+                "mark), not a URDF text file",
+                source,
+            )
+        try:
+            codec = codecs.lookup(encoding)
+        except LookupError:
+            why = f"the XML declaration names the unknown encoding {encoding!r}"
+            raise URDFError(why, source) from None
+        if codec.name.startswith(("utf-16", "utf-32")):
+            # an ASCII-compatible file that declares UTF-16/32 without a byte-order mark
+            # cannot be UTF-16/32 (its first bytes would be '<' and NUL): read it as UTF-8
+            encoding = "utf-8"
     try:
         text = data.decode(encoding)
     except UnicodeDecodeError as exc:
@@ -324,10 +324,8 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     _check_xacro(root, source)
     if entities:
         notes.append(
-            "expanded the XML entities "
-            + ", ".join(repr(e) for e in entities)
-            + " declared in the DOCTYPE: Pinocchio is given the expanded document, the one "
-            "the checks read"
+            f"expanded the XML entities {', '.join(map(repr, entities))} declared in the "
+            "DOCTYPE: Pinocchio is given the expanded document, the one the checks read"
         )
     ns = strip_default_namespace(root)
     if ns is not None:
@@ -338,9 +336,8 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     if users and root.find("link[@name='world']") is None:
         root.insert(0, ET.Element("link", {"name": "world"}))
         notes.append(
-            "the parent link 'world' of joint(s) "
-            + ", ".join(repr(u) for u in users)
-            + ' is not declared: added <link name="world"/>, the fixed world frame'
+            f"the parent link 'world' of joint(s) {', '.join(map(repr, users))} is not "
+            'declared: added <link name="world"/>, the fixed world frame'
         )
     _name_materials(root, notes)
     _open_limits(root, notes)
@@ -373,15 +370,20 @@ def _name_materials(root: ET.Element, notes: list[str]) -> None:
         )
 
 
+def _as_float(raw: str | None) -> float:
+    """``raw`` as a float; NaN when absent or not a number."""
+    try:
+        return float(raw)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
+
+
 def declared_limit(raw: str | None, key: str) -> float | None:
     """The value of ``<limit key=raw>`` as the library reads it, or None when undeclared:
     absent, not a number (validation reports those), NaN, or an ``effort`` or ``velocity``
     that is negative or zero (placeholders for "no limit": CAD exporters write 0 where the
     user set nothing, and no actuator or joint has a bound of 0)."""
-    try:
-        val = float(raw)  # type: ignore[arg-type]
-    except (TypeError, ValueError):  # absent, not a number
-        return None
+    val = _as_float(raw)
     return None if math.isnan(val) or (key in ("effort", "velocity") and val <= 0.0) else val
 
 
@@ -401,11 +403,8 @@ def _open_limits(root: ET.Element, notes: list[str]) -> None:
             continue
         for key in ("effort", "velocity"):
             raw = limit.get(key)
-            try:  # a zero is undeclared too, without a note; not a number: validation names it
-                negative = float(raw) < 0.0  # type: ignore[arg-type]
-            except (TypeError, ValueError):
-                continue
-            if negative:
+            # a zero is undeclared too, without a note; not a number: validation names it
+            if _as_float(raw) < 0.0:
                 limit.set(key, NO_LIMIT_TEXT)
                 notes.append(
                     f"joint {jname!r} declares a negative {key} limit {raw!r}: taken as "
@@ -483,14 +482,7 @@ class Inertial:
 
 
 #: Attributes of ``<inertia>`` and the entries (row, column) of the symmetric tensor they set.
-_TENSOR_ENTRIES = {
-    "ixx": (0, 0),
-    "ixy": (0, 1),
-    "ixz": (0, 2),
-    "iyy": (1, 1),
-    "iyz": (1, 2),
-    "izz": (2, 2),
-}
+_TENSOR_ENTRIES = {f"i{'xyz'[i]}{'xyz'[j]}": (i, j) for i in range(3) for j in range(i, 3)}
 
 
 def read_inertial(link: ET.Element, source: str) -> Inertial | None:
@@ -500,22 +492,19 @@ def read_inertial(link: ET.Element, source: str) -> Inertial | None:
     if inertial is None:
         return None
     xyz, rpy = _origin(inertial.find("origin"), f"link {name!r} inertial", source, link=name)
-    mass_el = inertial.find("mass")
-    raw = mass_el.get("value", "0") if mass_el is not None else "0"
+    raw = getattr(inertial.find("mass"), "attrib", {}).get("value", "0")
     mass = _float(raw, f"link {name!r} has a non-numeric mass {raw!r}", source, link=name)
     if not math.isfinite(mass) or mass < 0.0:
         why = f"link {name!r} has mass {mass}: a mass must be finite and >= 0"
         raise URDFError(why, source, link=name)
     tensor = np.zeros((3, 3))
-    inertia = inertial.find("inertia")
-    given = inertia.attrib if inertia is not None else {}
+    given = getattr(inertial.find("inertia"), "attrib", {})
     for k, (i, j) in _TENSOR_ENTRIES.items():
         raw = given.get(k, "0")
         val = _float(raw, f"link {name!r} has a non-numeric inertia {k}={raw!r}", source, link=name)
         if not math.isfinite(val):
-            raise URDFError(
-                f"link {name!r} has a non-finite inertia {k}={raw!r}", source, link=name
-            )
+            why = f"link {name!r} has a non-finite inertia {k}={raw!r}"
+            raise URDFError(why, source, link=name)
         tensor[i, j] = tensor[j, i] = val
     return Inertial(mass, xyz, rpy_matrix(rpy), tensor)
 
@@ -541,16 +530,14 @@ def check_inertial(
     """
     name = link.get("name", "?")
     inl = read_inertial(link, source)
-    if inl is None:
-        return None
+    if inl is None or not np.any(inl.inertia) or (inl.mass == 0.0 and fixed):
+        return inl  # no inertial, no inertia, or a massless frame merged into its parent
     tensor = inl.inertia
     moments = "(ixx, iyy, izz = {:.6g}, {:.6g}, {:.6g})".format(*np.diag(tensor))
     if np.min(np.diag(tensor)) < 0.0 and not fixed:
         problem: str | None = (
             f"link {name!r} has a negative principal moment {moments}: not physical"
         )
-    elif not np.any(tensor) or (inl.mass == 0.0 and fixed):
-        return inl
     elif inl.mass == 0.0:
         problem = (
             f"link {name!r} has mass 0 but a nonzero inertia tensor {moments}: a body that "
@@ -620,80 +607,61 @@ def _limit_value(limit: ET.Element, key: str, jname: str, source: str) -> float 
     return val
 
 
-def check_joint_numbers(
-    joint: ET.Element, jname: str, source: str
-) -> tuple[FloatArray, FloatArray]:
-    """Finite origin, finite nonzero axis, numeric limits with lower <= upper; returns the
-    origin (xyz [m], rpy [rad])."""
-    origin = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
-    axis_el = joint.find("axis")
-    if axis_el is not None and joint.get("type") != "fixed":
-        axis = _numbers(
-            axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source, joint=jname
-        )
-        if not np.any(axis):
-            raise URDFError(
-                f"joint {jname!r} has the zero axis {axis_el.get('xyz')!r}", source, joint=jname
-            )
-    limit = joint.find("limit")
-    if limit is None:
-        return origin
-    lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
-    if lo is not None and hi is not None and lo > hi:
-        raise URDFError(
-            f"joint {jname!r} has limits lower={limit.get('lower')} > upper="
-            f"{limit.get('upper')}; expected lower <= upper",
-            source,
-            joint=jname,
-        )
-    return origin
-
-
 def _check_joint(
     joint: ET.Element, links: set[str], source: str
 ) -> tuple[str, str, str, str, tuple[FloatArray, FloatArray]]:
-    """(name, type, parent link, child link, origin (xyz, rpy)) of a checked joint."""
+    """(name, type, parent link, child link, origin (xyz [m], rpy [rad])) of a joint checked:
+    named, its links declared, one DOF of a supported type, no mimic; a finite origin, a
+    finite nonzero axis, numeric limits with lower <= upper."""
     jname = joint.get("name")
     if not jname:
         raise URDFError("a <joint> has no name attribute", source)
+
+    def bad(why: str, link: str | None = None) -> URDFError:  # the error naming the joint
+        return URDFError(f"joint {jname!r} {why}", source, joint=jname, link=link)
+
     jtype = joint.get("type", "")
     ends: list[str] = []
     for role in ("parent", "child"):
         end = joint.find(role)
         lname = end.get("link") if end is not None else None
         if lname is None:
-            raise URDFError(f"joint {jname!r} has no <{role} link=...>", source, joint=jname)
+            raise bad(f"has no <{role} link=...>")
         ends.append(lname)
         if lname not in links:
-            raise URDFError(
-                f"joint {jname!r} names {role} link {lname!r}, which does not exist",
-                source,
-                joint=jname,
-                link=lname,
-            )
+            raise bad(f"names {role} link {lname!r}, which does not exist", lname)
     plink, clink = ends
     if jtype in _OUTSIDE_TYPES:
-        raise URDFError(
-            f"joint {jname!r} is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC "
-            "class needs one-DOF joints whose actuators act on joint coordinates (A1)",
-            source,
-            joint=jname,
+        raise bad(
+            f"is of type {jtype!r}: {_OUTSIDE_TYPES[jtype]}; the PID-PBC class needs one-DOF "
+            "joints whose actuators act on joint coordinates (A1)"
         )
     if jtype not in _SUPPORTED_TYPES:
-        raise URDFError(
-            f"joint {jname!r} has unknown type {jtype!r}; expected one of "
-            + ", ".join(sorted(_SUPPORTED_TYPES)),
-            source,
-            joint=jname,
+        raise bad(
+            f"has unknown type {jtype!r}; expected one of {', '.join(sorted(_SUPPORTED_TYPES))}"
         )
     if joint.find("mimic") is not None:
-        raise URDFError(
-            f"joint {jname!r} is a mimic joint: it couples coordinates by a constraint, "
-            "which is outside the class of Romero et al. 2018 (independent coordinates)",
-            source,
-            joint=jname,
+        raise bad(
+            "is a mimic joint: it couples coordinates by a constraint, which is outside the "
+            "class of Romero et al. 2018 (independent coordinates)"
         )
-    return jname, jtype, plink, clink, check_joint_numbers(joint, jname, source)
+    origin = _origin(joint.find("origin"), f"joint {jname!r}", source, joint=jname)
+    axis_el = joint.find("axis")
+    if axis_el is not None and jtype != "fixed":
+        axis = _numbers(
+            axis_el.get("xyz"), 3, "1 0 0", f"joint {jname!r} axis xyz", source, joint=jname
+        )
+        if not np.any(axis):
+            raise bad(f"has the zero axis {axis_el.get('xyz')!r}")
+    limit = joint.find("limit")
+    if limit is not None:
+        lo, hi, _, _ = (_limit_value(limit, k, jname, source) for k in _LIMIT_KEYS)
+        if lo is not None and hi is not None and lo > hi:
+            raise bad(
+                f"has limits lower={limit.get('lower')} > upper={limit.get('upper')}; expected "
+                "lower <= upper"
+            )
+    return jname, jtype, plink, clink, origin
 
 
 def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo:
@@ -701,24 +669,16 @@ def parse_urdf(text: str, source: str, inertia_check: str = "error") -> UrdfInfo
     (``inertia_check``: see :func:`check_inertial`)."""
     inertia_check = check_inertia_option(inertia_check)
     root, xml, notes = normalise(text, source)
-    links: dict[str, ET.Element] = {}
-    for link in root.findall("link"):
-        lname = link.get("name")
-        if not lname:
-            raise URDFError("a <link> has no name attribute", source)
-        links[lname] = link
+    links = {link.get("name", ""): link for link in root.findall("link")}
+    if "" in links:
+        raise URDFError("a <link> has no name attribute", source)
     if not links:
         raise URDFError("the URDF has no <link>", source)
-    types: dict[str, str] = {}
-    parents: dict[str, str] = {}
-    origins: dict[str, tuple[FloatArray, FloatArray]] = {}
-    moved: set[str] = set()  # links moved by their own joint
-    for joint in root.findall("joint"):
-        jname, types[jname], parents[jname], clink, origins[jname] = _check_joint(
-            joint, set(links), source
-        )
-        if types[jname] != "fixed":
-            moved.add(clink)
+    joints = [_check_joint(joint, set(links), source) for joint in root.findall("joint")]
+    types = {jname: jtype for jname, jtype, _, _, _ in joints}
+    parents = {jname: plink for jname, _, plink, _, _ in joints}
+    origins = {jname: origin for jname, _, _, _, origin in joints}
+    moved = {clink for _, jtype, _, clink, _ in joints if jtype != "fixed"}  # by their own joint
     inertials = {
         lname: check_inertial(link, source, lname not in moved, notes, inertia_check)
         for lname, link in links.items()
@@ -775,6 +735,14 @@ def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
     return model, msgs
 
 
+def _said(messages: Sequence[str]) -> str:
+    return "; ".join(messages) if messages else "no message"
+
+
+def _vec(x: object) -> str:
+    return np.array2string(np.asarray(x), precision=4)
+
+
 #: Relative tolerance of :func:`check_model_inertias`: the same numbers of the same text,
 #: moved through fixed-joint placements in float64, agree to ~1e-15.
 SAME_INERTIA_RTOL = 1e-9
@@ -812,22 +780,19 @@ def check_model_inertias(
         body = pin.Inertia(inl.mass, inl.com, 0.5 * (tensor + tensor.T))
         expected[frame.parentJoint] = expected[frame.parentJoint] + frame.placement.act(body)
         links[frame.parentJoint].append(lname)
-    scale = max(
-        [1e-300] + [float(np.max(np.abs(i.matrix()))) for i in (*expected, *model.inertias)]
-    )
+    scale = max(1e-300, float(np.max(np.abs([i.matrix() for i in (*expected, *model.inertias)]))))
     for j in range(model.njoints):
         got, want = model.inertias[j], expected[j]
         if np.max(np.abs(got.matrix() - want.matrix())) <= SAME_INERTIA_RTOL * scale:
             continue
         where = ", ".join(repr(n) for n in links[j]) or "none with an inertial"
-        said = "; ".join(messages) if messages else "no message"
         raise URDFError(
             f"Pinocchio read other inertial values than the file's checks for the body of "
             f"joint {model.names[j]!r} (links {where}): mass {float(got.mass):.6g} kg, "
-            f"centre of mass {np.array2string(np.asarray(got.lever), precision=4)} in "
-            f"Pinocchio's model, mass {float(want.mass):.6g} kg, centre of mass "
-            f"{np.array2string(np.asarray(want.lever), precision=4)} in the file; it could "
-            f"not parse an <inertial> (urdfdom: {said}): write its values as plain numbers",
+            f"centre of mass {_vec(got.lever)} in Pinocchio's model, mass "
+            f"{float(want.mass):.6g} kg, centre of mass {_vec(want.lever)} in the file; it "
+            f"could not parse an <inertial> (urdfdom: {_said(messages)}): write its values as "
+            "plain numbers",
             source,
             joint=str(model.names[j]),
         )
@@ -840,17 +805,15 @@ def check_model_joints(
     it: on the body its parent link belongs to, at that link's frame composed with the
     joint's ``<origin>`` (to :data:`SAME_INERTIA_RTOL` of the largest translation, 1 m at
     least, and of 1 in the rotation)."""
-    moving = [j for j, t in info.joint_types.items() if t != "fixed"]
     scale = max([1.0] + [float(np.max(np.abs(xyz))) for xyz, _ in info.joint_origins.values()])
-    said = "; ".join(messages) if messages else "no message"
-    for jname in moving:
+    said = _said(messages)
+    for jname in (j for j, t in info.joint_types.items() if t != "fixed"):
         plink = info.joint_parent[jname]
+        bad = functools.partial(URDFError, source=source, joint=jname)
         if not model.existJointName(jname) or not model.existFrame(plink, pin.FrameType.BODY):
-            raise URDFError(
+            raise bad(
                 f"Pinocchio's model has no joint {jname!r} on link {plink!r} although the file "
-                f"declares it (urdfdom: {said})",
-                source,
-                joint=jname,
+                f"declares it (urdfdom: {said})"
             )
         jid = model.getJointId(jname)
         frame = model.frames[model.getFrameId(plink, pin.FrameType.BODY)]
@@ -863,14 +826,12 @@ def check_model_joints(
             and np.max(np.abs(got.rotation - want.rotation)) <= SAME_INERTIA_RTOL
         )
         if not same:
-            raise URDFError(
+            raise bad(
                 f"Pinocchio placed joint {jname!r} elsewhere than the file's checks read it: "
-                f"at {np.array2string(np.asarray(got.translation), precision=4)} on the body "
-                f"of joint {model.names[model.parents[jid]]!r} in Pinocchio's model, at "
-                f"{np.array2string(np.asarray(want.translation), precision=4)} on the body of "
-                f"joint {model.names[frame.parentJoint]!r} in the file (urdfdom: {said})",
-                source,
-                joint=jname,
+                f"at {_vec(got.translation)} on the body of joint "
+                f"{model.names[model.parents[jid]]!r} in Pinocchio's model, at "
+                f"{_vec(want.translation)} on the body of joint "
+                f"{model.names[frame.parentJoint]!r} in the file (urdfdom: {said})"
             )
 
 
@@ -896,22 +857,6 @@ def primitive_shape(mass: float, inertia: FloatArray) -> tuple[str, FloatArray, 
     return "box", sides, R
 
 
-def primitive_geometry_element(inl: Inertial | None) -> tuple[ET.Element, ET.Element]:
-    """(origin, geometry) elements of the primitive standing for a link's inertial."""
-    if inl is None:  # drawn as no mass
-        inl = Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
-    kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
-
-    def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly
-        return " ".join(repr(float(x)) for x in values)
-
-    rpy = pin.rpy.matrixToRpy(inl.rotation @ R)
-    origin = ET.Element("origin", {"xyz": text(inl.com), "rpy": text(rpy)})
-    geometry = ET.Element("geometry")
-    ET.SubElement(geometry, kind, {"size" if kind == "box" else "radius": text(sizes)})
-    return origin, geometry
-
-
 def visual_meshes(
     root: ET.Element,
 ) -> Iterator[tuple[ET.Element, ET.Element, ET.Element, ET.Element]]:
@@ -926,12 +871,20 @@ def visual_meshes(
 
 def to_primitive(link: ET.Element, visual: ET.Element, geom: ET.Element, source: str) -> None:
     """Replace a visual's geometry (and origin) by the primitive of its link's inertia: the
-    one drawing of a mesh that is missing or refused."""
-    try:
+    one drawing of a mesh that is missing or refused (an unreadable inertial: no mass)."""
+    inl = None
+    with contextlib.suppress(URDFError):
         inl = read_inertial(link, source)
-    except URDFError:
-        inl = None
-    origin, new_geom = primitive_geometry_element(inl)
+    inl = inl or Inertial(0.0, np.zeros(3), np.eye(3), np.zeros((3, 3)))
+    kind, sizes, R = primitive_shape(inl.mass, inl.inertia)
+
+    def text(values: FloatArray) -> str:  # numbers as URDF attributes write them, exactly
+        return " ".join(repr(float(x)) for x in values)
+
+    rpy = pin.rpy.matrixToRpy(inl.rotation @ R)
+    origin = ET.Element("origin", {"xyz": text(inl.com), "rpy": text(rpy)})
+    new_geom = ET.Element("geometry")
+    ET.SubElement(new_geom, kind, {"size" if kind == "box" else "radius": text(sizes)})
     for old in visual.findall("origin") + [geom]:
         visual.remove(old)
     visual[0:0] = [origin, new_geom]
