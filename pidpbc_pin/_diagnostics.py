@@ -29,6 +29,7 @@ continuous integrator form) instead of a quadrature per sample.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 from itertools import repeat
 from typing import TYPE_CHECKING
@@ -43,7 +44,7 @@ from ._mapped import crba_calls as _crba_calls
 from ._mapped import stack as _stack
 from .errors import PidPbcError
 from .gains import det_floor
-from .robot import _gauss_legendre_01, symmetrize_upper
+from .robot import _gauss_legendre_coupling, symmetrize_upper
 
 if TYPE_CHECKING:
     from ._pidpbc_like import PidPbcLike
@@ -94,11 +95,9 @@ class SignalBatch:
         self._M: np.ndarray | None = None  # crba's upper triangle, Pinocchio's order
         self._g: np.ndarray | None = None  # gravity, Pinocchio's order
         self._C: np.ndarray | None = None  # Coriolis matrix, Pinocchio's order
-        self._pot: tuple[np.ndarray, np.ndarray | None] | None = None  # (V_u, V_a)
         self._out: tuple[np.ndarray, ...] | None = None
         self._out_c = False  # _out computed with C (tau and a valid)
         self._out_law = False  # _out computed at the law's z1 (tau valid)
-        self._VN: np.ndarray | None = None
 
     # ------------------------------------------------------------------ Pinocchio pass
     def _pinocchio_pass(self, with_c: bool) -> None:
@@ -161,17 +160,16 @@ class SignalBatch:
         self._out, self._out_c = out, with_c
         return out
 
-    def _potentials(self) -> tuple[np.ndarray, np.ndarray | None]:
+    @functools.cached_property
+    def _potential_parts(self) -> tuple[np.ndarray, np.ndarray | None]:
         """V_u(q_u) (N,) and, without cancellation, V_a(q_a) (N,): one
         ``pin.computePotentialEnergy`` each a sample, springs added in batch."""
-        if self._pot is None:
-            self._pot = _potentials(self.ctrl.robot, self.q, not self.ctrl.cancel_potential)
-        return self._pot
+        return _potentials(self.ctrl.robot, self.q, not self.ctrl.cancel_potential)
 
-    def _coupling(self) -> np.ndarray:
-        if self._VN is None:
-            self._VN = _coupling_potential(self.ctrl, self.q, self.xi, self.aux, self.period)
-        return self._VN
+    @functools.cached_property
+    def _VN(self) -> np.ndarray:
+        """V_N(q_u) at the samples (N, m) (:func:`_coupling_potential`)."""
+        return _coupling_potential(self.ctrl, self.q, self.xi, self.aux, self.period)
 
     # ------------------------------------------------------------------ signals
     def law_z1(self) -> np.ndarray:
@@ -239,7 +237,7 @@ class SignalBatch:
             out["u"] = t - self._grad_v()[:, s:] if ctrl.cancel_potential else t.copy()
         w = z1 = None
         if names & {"z1", "H_d", "U"}:
-            w = self._offset(self._coupling())  # z1 - z1* of eq. (24) [z11]
+            w = self._offset(self._VN)  # z1 - z1* of eq. (24) [z11]
             z1 = self.xi[:, :m].copy() if ctrl.form == "integrator" else w + ctrl.z1_equilibrium
             out["z1"] = z1
         if not names & {"y_d", "K", "det_K", "H_d", "U"}:
@@ -256,7 +254,7 @@ class SignalBatch:
     ) -> dict[str, np.ndarray]:
         """H_d and U from the shared terms (module docstring)."""
         ctrl, g = self.ctrl, self.ctrl.gains
-        Vu, Va = self._potentials()
+        Vu, Va = self._potential_parts
         ke, ka, ku = g.ke, g.ka, g.ku
         H_u = quad[:, 0] + Vu
         H_a = quad[:, 1]
@@ -264,7 +262,7 @@ class SignalBatch:
         H_d = ke * ku * H_u + ke * ka * H_a + half_yd + 0.5 * _quad(w, ctrl.KI)
         if not ctrl.cancel_potential:
             assert Va is not None
-            V0 = self._coupling() @ ctrl.potential_slope
+            V0 = self._VN @ ctrl.potential_slope
             H_u = H_u - V0
             H_a = H_a + Va + V0
         U = ke * (ka * H_a + ku * H_u) + half_yd + 0.5 * _quad(z1, ctrl.KI)
@@ -339,47 +337,20 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     """:meth:`Robot.coupling_potential` at N points q_u (N, s) at once: (N, m).
 
     The same line integral :math:`V_N(q_u) = \\int_0^1 m_{aa}^{-1} m_{au}(t q_u)\\, q_u\\, dt`
-    by the same Gauss-Legendre rules (:data:`~pidpbc_pin.robot.COUPLING_NODES`, 12 and 24
-    nodes) and the same acceptance test, with the ``pin.crba`` calls of every node of every
-    point in one loop and the sums vectorised over the points; a point whose two rules
-    disagree is passed to :meth:`Robot.coupling_potential` (its adaptive quadrature).
-    Each rule's sum runs over its nodes in order, :math:`((w_0 f_0 + w_1 f_1) + w_2 f_2)
-    + \\dots` (``np.add.accumulate``, sequential by definition).
+    by the same Gauss-Legendre rules and acceptance test
+    (:func:`pidpbc_pin.robot._gauss_legendre_coupling`: the ``pin.crba`` calls of every
+    node of every point in one loop, the sums vectorised over the points); a point whose two
+    rules disagree is passed to :meth:`Robot.coupling_potential` (its adaptive quadrature).
     """
     q_u = np.asarray(q_u, dtype=float)
-    N, s, n, m = len(q_u), robot.s, robot.n, robot.m
+    N, m = len(q_u), robot.m
     nonzero = (q_u != 0.0).any(1)
     rows = None if nonzero.all() else nonzero.nonzero()[0]  # None: every point (V_N(0) = 0)
     qu = q_u if rows is None else q_u[rows]
     if len(qu) == 0:
         return np.zeros((N, m))
-    # read at the call: the rules and tolerances are module settings of pidpbc_pin.robot
-    rules = [np.array(_gauss_legendre_01(k)).T for k in _robot.COUPLING_NODES]  # (t, w) each
-    ts = np.concatenate([t for t, _ in rules])
-    nodes = np.multiply.outer(ts, qu).reshape(-1, s)  # t q_u, node-major
-    if robot.has_continuous_joints:
-        Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
-        Q[:-1, :s] = nodes
-        QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(x) for x in Q]
-    else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
-        QP = np.zeros((len(nodes) + 1, n))
-        QP[:-1, robot.velocity_index[:s]] = nodes
-    Ms = _stack(_crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n))
-    pu, pa = robot.velocity_index[:s], robot.velocity_index[s:]
-    m_aa = symmetrize_upper(Ms[-1])[np.ix_(pa, pa)]  # M(0)'s, as Robot.mass_matrix has it
-    # m_au (m, s) from crba's upper triangle, where entry (a, u) sits at (min, max)
-    au = (np.minimum.outer(pa, pu), np.maximum.outer(pa, pu))
-    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(qu), m, s)
-    f = np.einsum("knij,nj->kni", blocks, qu)  # m_au(t q_u) q_u at every node
-    sums, start = [], 0
-    for t, w in rules:
-        terms = w[:, None, None] * f[start : start + len(t)]  # w_j f_j
-        sums.append(np.linalg.solve(m_aa, np.add.accumulate(terms, axis=0)[-1].T).T)
-        start += len(t)
-    coarse, fine = sums
-    ok = (
-        np.abs(fine - coarse) <= _robot.COUPLING_EPSABS + _robot.COUPLING_EPSREL * np.abs(fine)
-    ).all(1)
+    # read at the call: the tolerances are module settings of pidpbc_pin.robot
+    fine, ok = _gauss_legendre_coupling(robot, qu, _robot.COUPLING_EPSABS, _robot.COUPLING_EPSREL)
     if rows is None and ok.all():
         return np.ascontiguousarray(fine)
     out = np.zeros((N, m))

@@ -12,7 +12,7 @@ controller, so that a reader of either finds one job in it:
 * ``control`` and its unchecked hot path, the closed-loop field of the controller's own
   model (:meth:`~EngineAdapter.model_field`) and the sampled-data tick with Tustin's rule
   (:meth:`~EngineAdapter.sampled_update`), each built once as a closure over the compiled law
-  of :mod:`pidpbc_pin.law` (``_make_law``, ``_make_field``, ``_make_tick``) and
+  of :mod:`pidpbc_pin.law` (``_make_law``, ``_field``, ``_sampled_fast``) and
   cached on the instance (dropped on pickling and on a change of form);
 * the stop condition det K(q_u) (A5 along the motion), the jump of z1 at a set-point change,
   the auxiliary state V_N(q_u), the recorded signals (:mod:`pidpbc_pin._diagnostics`),
@@ -33,8 +33,9 @@ the subclass's law is called) is read against :class:`SampledTick`'s own.
 from __future__ import annotations
 
 import copy
+import functools
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol, TypeAlias, TypeVar, cast
+from typing import TYPE_CHECKING, Protocol, TypeAlias, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -80,7 +81,6 @@ if TYPE_CHECKING:
         _m: int
         _s: int
         _n: int
-        _P: FloatArray
         _det_floor: float
 
         def y_d(self, q: ArrayLike, v: ArrayLike) -> FloatArray: ...
@@ -127,7 +127,7 @@ class SampledTick(_Host):
         z2 = robot.check_vector(np.atleast_1d(z2), "z2", m)
         Mu, _, gp, spring = robot.pinocchio_terms(q, v)
         law.load()
-        tau, yd = law.filtered(Mu, gp, spring, v, z1, z2, self._P)
+        tau, yd = law.filtered(Mu, gp, spring, v, z1, z2, self.law_parameters)
         return tau, yd, float("nan")
 
     @property
@@ -194,7 +194,7 @@ class SampledTick(_Host):
         """
         m, T = self._m, float(period)
         xi = np.asarray(xi, dtype=float)
-        fast = self._sampled_law()
+        fast = self._sampled_fast
         if fast is not None:  # the compiled tick (integrator form, exact derivative)
             robot = self.robot
             z_prev = robot.check_vector(np.ascontiguousarray(xi[:m]), "xi", m)
@@ -226,31 +226,24 @@ class SampledTick(_Host):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`sampled_update` for arguments the engine guarantees (finite float64
         vectors of the right sizes): the hot path of a sampled-data run."""
-        fast = self._sampled_law()
+        fast = self._sampled_fast
         if fast is None:
             return self.sampled_update(q, v, xi, period, memory)
         return fast(q, v, xi, float(period), memory)
 
-    def _sampled_law(self) -> Tick | None:
+    @functools.cached_property
+    def _sampled_fast(self) -> Tick | None:
         """A tick of the exact-derivative integrator form from one pass over the dynamics
         (``pin.crba``, Coriolis, gravity) and one compiled call (:func:`pidpbc_pin.law.tick`):
-        one pass of the law gives :math:`y_{d,k}` (independent of z1), then tau at Tustin's
-        updated z1. ``None`` where that path does not apply (springs, nq != nv, a subclass
-        overriding :meth:`evaluate`, static form, filtered derivative). Cached."""
-        tick = self.__dict__.get("_sampled_fast", False)
-        if tick is False:
-            tick = self.__dict__["_sampled_fast"] = self._make_tick()
-        return tick
-
-    def _make_tick(self) -> Tick | None:
-        """The closure of :meth:`EngineAdapter._sampled_law`: the compiled torque at the first
-        tick, then the compiled tick (:func:`pidpbc_pin.law.tick`: the kernel at z_{k-1} for
-        y_k, :meth:`EngineAdapter.tustin`, the kernel at z_k); ``None`` where it does not apply."""
+        the compiled torque at the first tick, then the compiled tick (the kernel at
+        z_{k-1} for y_k, independent of z1, :meth:`tustin`, the kernel at z_k). ``None``
+        where that path does not apply (springs, nq != nv, a subclass overriding
+        :meth:`evaluate`, static form, filtered derivative). Cached."""
         if not (self._compiled and self._pinocchio_only):
             return None
         law.load()
         kernel, tick, terms = law.torque, law.tick, self._terms()
-        P, floor = self._P, self._det_floor
+        P, floor = self.law_parameters, self._det_floor
 
         def fast_tick(
             q: np.ndarray, v: np.ndarray, z: np.ndarray, T: float, memory: FloatArray | None
@@ -279,7 +272,7 @@ class EngineAdapter(SampledTick):
         return {k: v for k, v in self.__dict__.items() if k not in _CACHES}
 
     #: arrays made read-only on construction; pickling drops the flag, unpickling sets it
-    _READ_ONLY = ("q_star", "KP", "KI", "KD", "_z1_eq")
+    _READ_ONLY = ("q_star", "KP", "KI", "KD", "z1_equilibrium")
 
     def __setstate__(self, state: dict[str, object]) -> None:
         """Unpickling (e.g. in the workers of :func:`~pidpbc_pin.simulate_many`): the
@@ -324,26 +317,22 @@ class EngineAdapter(SampledTick):
     ) -> FloatArray:
         """xi(0): z1(0) of eq. (26) [z10] (or ``z1``) and z2(0) = y_d(0) (or ``z2``) as they
         apply."""
-        robot, m = self.robot, self._m
-        parts = []
-        if self.form == "integrator":
-            if z1 is None:
-                parts.append(self.initial_integrator(q0))
-            else:
-                parts.append(robot.check_vector(np.atleast_1d(np.asarray(z1, float)), "z1_0", m))
-        elif z1 is not None:
+        if z1 is not None and self.form == "static":
             raise ConfigurationError(
                 "z1_0 cannot be given with form='static': the static form sets z1 from q "
                 "(eq. (24) [z11])"
             )
-        if self.derivative == "filtered":
-            if z2 is None:  # the filtered derivative has a filter state
-                parts.append(cast("FloatArray", self.initial_filter_state(q0, v0)))
-            else:
-                parts.append(robot.check_vector(np.atleast_1d(np.asarray(z2, float)), "z2_0", m))
-        elif z2 is not None:
+        if z2 is not None and self.derivative == "exact":
             raise ConfigurationError("z2_0 is given but the controller uses derivative='exact'")
-        return np.concatenate(parts) if parts else np.zeros(0)
+        robot, m = self.robot, self._m
+        parts = [np.zeros(0)]
+        if self.form == "integrator":
+            z1_0 = self.initial_integrator(q0) if z1 is None else np.atleast_1d(z1)
+            parts.append(robot.check_vector(z1_0, "z1_0", m))
+        if self.derivative == "filtered":  # the filtered derivative has a filter state
+            z2_0 = self.y_d(q0, v0) if z2 is None else np.atleast_1d(z2)
+            parts.append(robot.check_vector(z2_0, "z2_0", m))
+        return np.concatenate(parts)
 
     def initial_filter_state(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray | None:
         """z2(0) = y_d(0) for the filtered derivative (the estimate starts at 0); else None."""
@@ -403,10 +392,7 @@ class EngineAdapter(SampledTick):
         ``None`` where it does not apply: springs or nq != nv, the static form,
         the filtered derivative, or a subclass overriding :meth:`evaluate`.
         """
-        field = self.__dict__.get("_field", False)
-        if field is False:
-            field = self.__dict__["_field"] = self._make_field()
-        return field
+        return self._field
 
     def _make_law(self) -> Law:
         """The closure behind :meth:`EngineAdapter.control_unchecked`: the compiled torque
@@ -415,7 +401,7 @@ class EngineAdapter(SampledTick):
         if not self._compiled:
             return self.control
         law.load()
-        kernel, terms, P, floor = law.torque, self._terms(), self._P, self._det_floor
+        kernel, terms, P, floor = law.torque, self._terms(), self.law_parameters, self._det_floor
 
         def fast_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
             tau, detK, yd = kernel(*terms(q, v), v, xi, P)
@@ -426,12 +412,13 @@ class EngineAdapter(SampledTick):
 
         return fast_law
 
-    def _make_field(self) -> Field | None:
+    @functools.cached_property
+    def _field(self) -> Field | None:
         """The closure of :meth:`EngineAdapter.model_field` (:func:`pidpbc_pin._kernels.
         pinocchio_field` over :func:`pidpbc_pin.law.field`), ``None`` where it does not apply."""
         if not (self._compiled and self._pinocchio_only):
             return None
-        n, pack = self._n, self._P.copy()  # its own tail for (q, det K)
+        n, pack = self._n, self.law_parameters.copy()  # its own tail for (q, det K)
         at = len(pack) - n - 1
         # where the kernel leaves (q, det K) of its last call, for stop_margin
         last = (pack[at : at + n], pack[at + n :].reshape(()))

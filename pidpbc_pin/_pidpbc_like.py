@@ -52,21 +52,13 @@ class PidPbcLike(Protocol):
     cancel_potential: bool
     filter_a: float  # a, b [1/s] of eq. (17) [appdif]
     filter_b: float
+    coupling_potential_star: FloatArray  # V_N(q_u*)
+    potential_slope: FloatArray  # s_a = grad V_a(q_a*)
+    z1_equilibrium: FloatArray
+    law_parameters: FloatArray  # law.pack's array
 
     @property
     def gains(self) -> GainsLike: ...
-
-    @property
-    def coupling_potential_star(self) -> FloatArray: ...
-
-    @property
-    def potential_slope(self) -> FloatArray: ...
-
-    @property
-    def z1_equilibrium(self) -> FloatArray: ...
-
-    @property
-    def law_parameters(self) -> FloatArray: ...
 
     @property
     def plain_evaluate(self) -> bool: ...

@@ -364,6 +364,18 @@ class PIDPBC(EngineAdapter):
             q_u* and the q_a* taken; ``[3.14, 0]`` picks the upright state of a pendulum
             that hangs at 0.
 
+    Attributes:
+        q_star: the equilibrium q* (n,), read-only.
+        coupling_potential_star: :math:`V_N(q_u^\\star)` (m,), read-only: the constant of
+            eq. (24) [z11] at the set point.
+        potential_slope: :math:`s_a = \\nabla V_a(q_a^\\star)` (m,) [N] or [N m], read-only
+            (the slope of the affine V_a of A8, which the integrator balances without
+            cancellation).
+        z1_equilibrium: integrator value at the equilibrium (m,), read-only: 0, or
+            :math:`-k_e K_I^{-1} s_a` without cancellation.
+        law_parameters: the parameter array of :mod:`pidpbc_pin.law`'s entry points
+            (:func:`law.pack <pidpbc_pin.law.pack>`).
+
     Raises:
         NotInClassError: robot outside the class, or A8 fails when cancel_potential=False.
         EquilibriumError: q_u* is not assignable; the message gives the residual and the
@@ -447,7 +459,7 @@ class PIDPBC(EngineAdapter):
             mat.setflags(write=False)
         self._zero_n = np.zeros(n)
         self._det_floor = gain_checks.det_floor(gains.ke, m)
-        self._P = law.pack(
+        self.law_parameters = law.pack(
             s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self._det_floor,
             self.filter_a, self.KP, self.KI, self.KD, robot.velocity_index,
         )  # fmt: skip
@@ -455,35 +467,17 @@ class PIDPBC(EngineAdapter):
     def _assign_equilibrium(self, q_star: FloatArray) -> None:
         """Step 3: q* stored, with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature),
         s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
-        s, m = self._s, self._m
+        s, robot = self._s, self.robot
         self.q_star = q_star.copy()
-        self._VN_star = self.robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
+        self.coupling_potential_star = robot.coupling_potential(q_star[:s])  # s >= 1
         # grad V_a at the equilibrium: s_a under A8 (constant).
-        self._s_a = self.robot.potential_gradient(q_star)[s:].copy()
+        self.potential_slope = robot.potential_gradient(q_star)[s:].copy()
         if self.cancel_potential:
-            self._z1_eq = np.zeros(m)
+            self.z1_equilibrium = np.zeros(self._m)
         else:
-            self._z1_eq = -self.gains.ke * np.linalg.solve(self.KI, self._s_a)
-        for arr in (self.q_star, self._VN_star, self._s_a, self._z1_eq):
-            arr.setflags(write=False)
-
-    @property
-    def coupling_potential_star(self) -> FloatArray:
-        """:math:`V_N(q_u^\\star)` (m,), read-only: the constant of eq. (24) [z11] at the set
-        point."""
-        return self._VN_star
-
-    @property
-    def potential_slope(self) -> FloatArray:
-        """:math:`s_a = \\nabla V_a(q_a^\\star)` (m,) [N] or [N m], read-only (the slope of the
-        affine V_a of A8, which the integrator balances without cancellation)."""
-        return self._s_a
-
-    @property
-    def law_parameters(self) -> FloatArray:
-        """The parameter array of :mod:`pidpbc_pin.law`'s entry points (:func:`law.pack
-        <pidpbc_pin.law.pack>`)."""
-        return self._P
+            self.z1_equilibrium = -self.gains.ke * np.linalg.solve(self.KI, self.potential_slope)
+        for name in ("q_star", "coupling_potential_star", "potential_slope", "z1_equilibrium"):
+            getattr(self, name).setflags(write=False)
 
     # ------------------------------------------------------------------ basics
     def __repr__(self) -> str:
@@ -493,11 +487,6 @@ class PIDPBC(EngineAdapter):
             f"q_star={np.array2string(self.q_star, precision=4)}, "
             f"cancel_potential={self.cancel_potential}, derivative={self.derivative!r})"
         )
-
-    @property
-    def z1_equilibrium(self) -> FloatArray:
-        """Integrator value at the equilibrium: 0, or -k_e K_I^-1 s_a without cancellation."""
-        return self._z1_eq
 
     def check_class(self) -> AssumptionReport:
         """Step 2 of the construction (unless ``check_class=False``): the robot's class.
@@ -567,7 +556,7 @@ class PIDPBC(EngineAdapter):
         z1 = np.zeros((1, self._m))
         law.load()
         law.evaluate_many(
-            Mu[None], C[None], gp[None], spring[None], v[None], z1, self._P, with_c, out
+            Mu[None], C[None], gp[None], spring[None], v[None], z1, self.law_parameters, with_c, out
         )
         return out
 
@@ -613,7 +602,7 @@ class PIDPBC(EngineAdapter):
         gravity (:func:`pidpbc_pin.law.torque`)."""
         Mu, C, gp, spring = self.robot.pinocchio_terms(q, v)
         law.load()
-        return law.torque(Mu, C, gp, spring, v, z1, self._P)
+        return law.torque(Mu, C, gp, spring, v, z1, self.law_parameters)
 
     # ------------------------------------------------------------------ equilibrium assignment
     def initial_integrator(self, q: ArrayLike) -> FloatArray:
@@ -632,7 +621,11 @@ class PIDPBC(EngineAdapter):
         s = self._s
         g = self.gains
         VN = self.robot.coupling_potential(q[:s])
-        return g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
+        return (
+            g.ka * (q[s:] - self.q_star[s:])
+            + (g.ka - g.ku) * (VN - self.coupling_potential_star)
+            + self.z1_equilibrium
+        )
 
     def static_torque(self, q: ArrayLike, v: ArrayLike, z2: ArrayLike | None = None) -> FloatArray:
         """Torque of the static state feedback where z1 = :meth:`initial_integrator` (q)."""
@@ -673,8 +666,8 @@ class PIDPBC(EngineAdapter):
         s, g = self._s, self.gains
         return (
             -g.ka * (new.q_star[s:] - self.q_star[s:])
-            - (g.ka - g.ku) * (new.coupling_potential_star - self._VN_star)
-            + (new.z1_equilibrium - self._z1_eq)
+            - (g.ka - g.ku) * (new.coupling_potential_star - self.coupling_potential_star)
+            + (new.z1_equilibrium - self.z1_equilibrium)
         )
 
     # ------------------------------------------------------------------ Lyapunov terms
@@ -712,7 +705,7 @@ class PIDPBC(EngineAdapter):
         q = self.robot.check_vector(q)
         s = self._s
         g = self.gains
-        w = self.initial_integrator(q) - self._z1_eq
+        w = self.initial_integrator(q) - self.z1_equilibrium
         return g.ke * g.ku * self.robot.unactuated_potential(q[:s]) + 0.5 * float(w @ self.KI @ w)
 
     def lyapunov(self, q: ArrayLike, v: ArrayLike) -> float:
@@ -740,7 +733,7 @@ class PIDPBC(EngineAdapter):
         H_u, H_a = robot.storage_functions(q, v)
         if not self.cancel_potential:
             s = self._s
-            V0 = float(self._s_a @ robot.coupling_potential(q[:s]))
+            V0 = float(self.potential_slope @ robot.coupling_potential(q[:s]))
             H_u = H_u - V0
             H_a = H_a + robot.actuated_potential(q[s:]) + V0
         yd = self.y_d(q, v)

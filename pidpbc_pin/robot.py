@@ -44,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from . import _loading, _meshes, _urdf, validation
+from . import _loading, _mapped, _meshes, _urdf, validation
 from ._lazy import lazy_type
 from ._loading import MASS_MATRIX_RTOL, PINOCCHIO_NO_LIMIT, joint_ids
 from ._urdf import INERTIA_RTOL
@@ -162,6 +162,47 @@ def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     # computed on first use: numpy.polynomial costs tens of ms to import
     x, w = np.polynomial.legendre.leggauss(k)
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
+
+
+def _gauss_legendre_coupling(
+    robot: Robot, q_u: FloatArray, epsabs: float, epsrel: float
+) -> tuple[FloatArray, np.ndarray]:
+    """V_N at N points q_u (N, s) by the two Gauss-Legendre rules of :data:`COUPLING_NODES`
+    (read at the call), and whether each point's two values agree to
+    ``epsabs + epsrel |V_N|``: (V_N (N, m) by the finer rule, agreement (N,)).
+
+    :math:`V_N(q_u) = \\int_0^1 m_{aa}^{-1} m_{au}(t q_u)\\, q_u\\, dt` with m_aa at q = 0,
+    the ``pin.crba`` calls of every node of every point in one loop (:mod:`pidpbc_pin._mapped`)
+    and the sums vectorised over the points; each rule's sum runs over its nodes in order,
+    :math:`((w_0 f_0 + w_1 f_1) + w_2 f_2) + \\dots` (``np.add.accumulate``, sequential by
+    definition). The one quadrature rule behind :meth:`Robot.coupling_potential` and the
+    batched signals (:func:`pidpbc_pin._diagnostics.coupling_potentials`).
+    """
+    s, n, m = robot.s, robot.n, robot.m
+    rules = [np.array(_gauss_legendre_01(k)).T for k in COUPLING_NODES]  # (t, w) each
+    ts = np.concatenate([t for t, _ in rules])
+    nodes = np.multiply.outer(ts, q_u).reshape(-1, s)  # t q_u, node-major
+    if robot.has_continuous_joints:
+        Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
+        Q[:-1, :s] = nodes
+        QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(x) for x in Q]
+    else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
+        QP = np.zeros((len(nodes) + 1, n))
+        QP[:-1, robot.velocity_index[:s]] = nodes
+    Ms = _mapped.stack(_mapped.crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n))
+    pu, pa = robot.velocity_index[:s], robot.velocity_index[s:]
+    m_aa = symmetrize_upper(Ms[-1])[np.ix_(pa, pa)]  # M(0)'s, as Robot.mass_matrix has it
+    # m_au (m, s) from crba's upper triangle, where entry (a, u) sits at (min, max)
+    au = (np.minimum.outer(pa, pu), np.maximum.outer(pa, pu))
+    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(q_u), m, s)
+    f = np.einsum("knij,nj->kni", blocks, q_u)  # m_au(t q_u) q_u at every node
+    sums, start = [], 0
+    for t, w in rules:
+        terms = w[:, None, None] * f[start : start + len(t)]  # w_j f_j
+        sums.append(np.linalg.solve(m_aa, np.add.accumulate(terms, axis=0)[-1].T).T)
+        start += len(t)
+    coarse, fine = sums
+    return fine, (np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)).all(1)
 
 
 def _check_spring(jname: str, spec: object) -> Spring:
@@ -825,27 +866,18 @@ class Robot:
         q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
         if not np.any(q_u):
             return np.zeros(self.m)
-        s = self.s
-        rows, cols = self._coupling_index
+        fine, ok = _gauss_legendre_coupling(self, q_u[None], epsabs, epsrel)
+        if ok[0]:
+            return fine[0]
+        s, (rows, cols) = self.s, self._coupling_index
         q = np.zeros(self.n)
-        model, data = self.model, self.data
-
-        def m_au_qu(t: float) -> FloatArray:
-            # m_au(t q_u) q_u, read from the upper triangle crba fills (no symmetrisation)
-            q[:s] = t * q_u
-            Mu = pin.crba(model, data, self.configuration_unchecked(q))
-            return Mu[rows, cols] @ q_u
-
         m_aa = self._mass_matrix(self.configuration_unchecked(q))[s:, s:]
-        coarse, fine = (
-            np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k)))
-            for k in COUPLING_NODES
-        )
-        if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
-            return np.asarray(fine, dtype=float)
 
         def integrand(t: float) -> FloatArray:
-            return cast("FloatArray", np.linalg.solve(m_aa, m_au_qu(t)))
+            # m_aa^-1 m_au(t q_u) q_u, m_au read from the upper triangle crba fills
+            q[:s] = t * q_u
+            Mu = pin.crba(self.model, self.data, self.configuration_unchecked(q))
+            return cast("FloatArray", np.linalg.solve(m_aa, Mu[rows, cols] @ q_u))
 
         from scipy.integrate import quad_vec
 
