@@ -550,16 +550,9 @@ def _result(
     if worst is not None:
         worst = np.array(worst, dtype=float)
         worst.setflags(write=False)
+    # the fields in order; every caller's verdict is a bool, residual and tolerance floats
     return AssumptionResult(
-        name=name,
-        description=_DESCRIPTIONS[name],
-        holds=bool(holds),
-        residual=float(residual),
-        tolerance=float(tol),
-        worst_q=worst,
-        message=message,
-        sense=sense,
-        structural=structural,
+        name, _DESCRIPTIONS[name], holds, residual, tol, worst, message, sense, structural
     )
 
 
@@ -647,7 +640,7 @@ def _a4(
                 f" N along a line where V_u is affine"
             )
     for i in (i for i in free if k[i] < 0.0):
-        kk = abs(float(k[i])) * ell[i] ** 2
+        kk = abs(float(k[i])) * float(ell[i]) ** 2
         if kk / (kk + e0) > r_b:
             r_b, worst_b, structural_b = kk / (kk + e0), None, True
             why_b = (

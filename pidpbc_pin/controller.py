@@ -50,9 +50,10 @@ linearisation, its poles and the stepper are :mod:`pidpbc_pin.linearization` and
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -219,10 +220,8 @@ def _resolve_q_star(
 
 def _check_equilibrium(robot: Robot, q_star: FloatArray, tol: float) -> None:
     """Eq. (25) [nabvu1] at q*, or the EquilibriumError naming the nearest assignable q*."""
-    s = robot.s
-    grad = robot.potential_gradient(q_star)[:s]
-    scale = robot.gradient_scale()
-    residual = float(np.linalg.norm(grad))
+    s, scale = robot.s, robot.gradient_scale()
+    residual = float(np.linalg.norm(robot.potential_gradient(q_star)[:s]))
     if residual <= tol * scale:
         return
     nearest = _nearest_equilibrium(robot, q_star, tol)
@@ -310,11 +309,9 @@ class Gains:
         KP, KI, KD = (_as_matrix(k, getattr(self, k), m, k != "KD") for k in ("KP", "KI", "KD"))
         return KP, KI, KD
 
-    def replace(self, **changes: ArrayLike) -> Gains:
+    def replace(self, **changes: Any) -> Gains:
         """A copy with some gains changed (for gain sweeps)."""
-        values = {k: getattr(self, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")}
-        values.update(changes)
-        return Gains(**values)
+        return dataclasses.replace(self, **changes)
 
     def output_matrix(self, X: FloatArray) -> FloatArray:
         """:math:`\\Gamma = [(k_a - k_u) X,\\ k_a I_m]` (m, n), the matrix of

@@ -719,18 +719,9 @@ class Robot:
         The arrays are Pinocchio's work buffers: read them before the next call.
         """
         model, data = self.model, self.data
-        # configuration_unchecked and to_tangent written out (a hot path: two calls fewer)
-        if self._identity_order:
-            dq, vt = q, v
-        else:
-            inv = self._inv_idx
-            dq, vt = q[inv], v[inv]
-        if not self.has_continuous_joints:
-            qp = np.array(dq, dtype=float) if dq is q else dq
-        else:
-            qp = pin.integrate(model, self._neutral, dq)
+        qp = self.configuration_unchecked(q)
         Mu = pin.crba(model, data, qp)
-        C = pin.computeCoriolisMatrix(model, data, qp, vt)
+        C = pin.computeCoriolisMatrix(model, data, qp, self.to_tangent(v))
         gp = pin.computeGeneralizedGravity(model, data, qp)
         spring = self.spring_force(q) if self.has_springs else self._zero_force
         return Mu, C, gp, spring
