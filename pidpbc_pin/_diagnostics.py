@@ -110,12 +110,8 @@ class SignalBatch:
         robot, N, n = self.ctrl.robot, self.N, self.ctrl.robot.n
         model, data = robot.model, robot.data
         inv = robot.tangent_index
-        if robot.has_continuous_joints:
-            QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(qk) for qk in self.q]
-        else:
-            QP = self.q if inv is None else np.ascontiguousarray(self.q[:, inv])
         VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
-        rows = list(QP)  # the row views, made once for every call
+        rows = list(robot.configurations(self.q))  # the row views, made once for every call
         if need_m:
             self._M = _stack(_crba_calls(model, data, rows), (N, n, n))
             self._g = _stack(_calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
@@ -288,18 +284,14 @@ def _potentials(
     """V_u(q_u) = V(q_u, 0) - V(0, 0) (N,) and V_a(q_a) = V(0, q_a) - V(0, 0) (N,) or None."""
     N, n, s = len(q), robot.n, robot.s
     model, data = robot.model, robot.data
-    energy, config = pin.computePotentialEnergy, robot.configuration_unchecked
-    V00 = float(energy(model, data, config(np.zeros(n))))
-    order = slice(None) if robot.tangent_index is None else robot.tangent_index
+    energy = pin.computePotentialEnergy
+    V00 = float(energy(model, data, robot.configuration_unchecked(np.zeros(n))))
 
     def part(keep: slice) -> np.ndarray:
         """V at q with the coordinates outside ``keep`` set to 0, minus V(0, 0)."""
         x = np.zeros_like(q)
         x[:, keep] = q[:, keep]
-        if robot.has_continuous_joints:
-            X: list[np.ndarray] | np.ndarray = [config(r) for r in x]
-        else:
-            X = np.ascontiguousarray(x[:, order])
+        X = robot.configurations(x)
         V = np.fromiter(map(energy, repeat(model, N), repeat(data, N), X), float, N) - V00
         if robot.has_springs:
             rest, k = robot.spring_rest, np.zeros(n)

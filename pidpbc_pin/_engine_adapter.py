@@ -336,9 +336,7 @@ class EngineAdapter(SampledTick):
 
     def initial_filter_state(self, q0: ArrayLike, v0: ArrayLike) -> FloatArray | None:
         """z2(0) = y_d(0) for the filtered derivative (the estimate starts at 0); else None."""
-        if self.derivative != "filtered":
-            return None
-        return self.y_d(q0, v0)
+        return self.y_d(q0, v0) if self.derivative == "filtered" else None
 
     def control(self, q: ArrayLike, v: ArrayLike, xi: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """(tau, dxi/dt) of the protocol: tau of :meth:`evaluate`, dz1/dt = y_d (eq.

@@ -314,13 +314,11 @@ def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metri
     gs = gu0 * ell
 
     # A2: |dM~/dq~_k|_F / |M~|_F over the actuated k, |dM~/dq~_k| = l_k |Lambda dM/dq_k Lambda|.
-    normM = _fro(Ms, (1, 2))
-    ra = np.sqrt(sq_M) * ell[s:] / normM[:, None]  # (B, m)
+    ra = np.sqrt(sq_M) * ell[s:] / _fro(Ms, (1, 2))[:, None]  # (B, m)
     k2 = s + np.argmax(ra, axis=1)
     r2 = np.max(ra, axis=1)
     # A3: |dm~_aa/dq~_k|_F / |m~_aa|_F over every k.
-    normMaa = _fro(Ms[:, s:, s:], (1, 2))
-    rk = np.sqrt(sq_maa) * ell / normMaa[:, None]  # (B, n)
+    rk = np.sqrt(sq_maa) * ell / _fro(Ms[:, s:, s:], (1, 2))[:, None]  # (B, n)
     k3 = np.argmax(rk, axis=1)
     r3 = np.max(rk, axis=1)
     # A4 (cross Hessian) and A8 (Hessian of V_a) relative to |H~|_F + E0.
@@ -353,8 +351,7 @@ def _evaluate(robot: Robot, Q: FloatArray, ell: FloatArray, e0: float) -> _Metri
         i6 = np.argmax(rr, axis=1)
         r6 = np.max(rr, axis=1)
     else:
-        i6 = np.zeros(B, dtype=int)
-        r6 = np.zeros(B)
+        i6, r6 = np.zeros(B, dtype=int), np.zeros(B)
     # A9: rank of m~_au and definiteness of the Hessian of V_u.
     if s <= m:
         sv = cast("FloatArray", np.linalg.svd(mau, compute_uv=False))  # (B, s), descending
@@ -490,8 +487,7 @@ def check_assumptions(
     tol = validation.tolerance(tolerance, "tolerance", TOL_EXACT)
     lo, hi = validation.domain(robot, domain)
     n, s, m = robot.n, robot.s, robot.m
-    rng = np.random.default_rng(seed)
-    Q = lo + (hi - lo) * rng.random((samples, n))
+    Q = lo + (hi - lo) * np.random.default_rng(seed).random((samples, n))
 
     L = length_scale(robot)
     e0 = energy_scale(robot, L)
@@ -708,7 +704,7 @@ def _a9(robot: Robot, met: _Metrics, Q: FloatArray, ell: FloatArray, e0: float) 
     else:
         inj_msg = (
             f"Hessian of V_u is not definite with one sign on all samples (eigenvalues "
-            f"from {float(np.min(met.lam_min)):.3g} to {float(np.max(met.lam_max)):.3g} "
+            f"from {pos:.3g} to {float(np.max(met.lam_max)):.3g} "
             "J): injectivity of grad V_u not established"
         )
     # Rank margin of m_au.

@@ -405,14 +405,13 @@ class PIDPBC(EngineAdapter):
         _report: AssumptionReport | None = None,
     ) -> None:
         self._set_arguments(robot, gains, cancel_potential, derivative, derivative_filter)
-        check_class = validation.flag("check_class", check_class)
         self.equilibrium_tol = validation.tolerance(
             equilibrium_tol, "equilibrium_tol", EQUILIBRIUM_TOLERANCE
         )
         self.assumption_tol = validation.tolerance(assumption_tol, "assumption_tol", None)
         # the construction's named steps, in order
         self.report = _report
-        if check_class:
+        if validation.flag("check_class", check_class):
             self.report = self.check_class()
         q, self.equilibrium_note = _resolve_q_star(
             self.robot, q_star, q_star_guess, self.equilibrium_tol
@@ -449,8 +448,7 @@ class PIDPBC(EngineAdapter):
         self.robot = robot
         self.gains = gains
         self.derivative = derivative
-        n, s, m = robot.n, robot.s, robot.m
-        self._n, self._s, self._m = n, s, m
+        self._n, self._s, self._m = n, s, m = robot.n, robot.s, robot.m
         self.KP, self.KI, self.KD = gains.matrices(m)
         for mat in (self.KP, self.KI, self.KD):
             mat.setflags(write=False)
@@ -559,10 +557,8 @@ class PIDPBC(EngineAdapter):
 
     def input_u(self, q: ArrayLike, tau: ArrayLike) -> FloatArray:
         """The PID's input signal: u = tau - grad V_a(q_a) (eq. (4) [utau]), or tau (Prop. 4)."""
-        tau = np.asarray(tau, dtype=float)
-        if not self.cancel_potential:
-            return tau.copy()
-        return tau - self.robot.potential_gradient(q)[self._s :]
+        tau = np.array(tau, dtype=float)
+        return tau - self.robot.potential_gradient(q)[self._s :] if self.cancel_potential else tau
 
     # ------------------------------------------------------------------ the control law
     def torque(

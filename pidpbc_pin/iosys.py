@@ -180,7 +180,6 @@ def closed_loop_initial_state(
         v0: initial velocity (n,) [rad/s] or [m/s]; default zero.
     """
     robot = ctrl.robot
-    q = robot.check_vector(np.asarray(q0, dtype=float), "q0")
-    v = np.zeros(robot.n) if v0 is None else robot.check_vector(np.asarray(v0, dtype=float), "v0")
-    xi = np.asarray(ctrl.initial_state(q, v), dtype=float)
-    return np.concatenate([q, v, xi])
+    q = robot.check_vector(q0, "q0")
+    v = np.zeros(robot.n) if v0 is None else robot.check_vector(v0, "v0")
+    return np.concatenate([q, v, np.asarray(ctrl.initial_state(q, v), dtype=float)])

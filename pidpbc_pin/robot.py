@@ -182,14 +182,10 @@ def _gauss_legendre_coupling(
     rules = [np.array(_gauss_legendre_01(k)).T for k in COUPLING_NODES]  # (t, w) each
     ts = np.concatenate([t for t, _ in rules])
     nodes = np.multiply.outer(ts, q_u).reshape(-1, s)  # t q_u, node-major
-    if robot.has_continuous_joints:
-        Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
-        Q[:-1, :s] = nodes
-        QP: list[np.ndarray] | np.ndarray = [robot.configuration_unchecked(x) for x in Q]
-    else:  # Pinocchio's configuration is q in its order: entry i of q at velocity_index[i]
-        QP = np.zeros((len(nodes) + 1, n))
-        QP[:-1, robot.velocity_index[:s]] = nodes
-    Ms = _mapped.stack(_mapped.crba_calls(robot.model, robot.data, list(QP)), (len(QP), n, n))
+    Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
+    Q[:-1, :s] = nodes
+    rows = list(robot.configurations(Q))
+    Ms = _mapped.stack(_mapped.crba_calls(robot.model, robot.data, rows), (len(Q), n, n))
     pu, pa = robot.velocity_index[:s], robot.velocity_index[s:]
     m_aa = symmetrize_upper(Ms[-1])[np.ix_(pa, pa)]  # M(0)'s, as Robot.mass_matrix has it
     # m_au (m, s) from crba's upper triangle, where entry (a, u) sits at (min, max)
@@ -312,10 +308,6 @@ class Robot:
         self.velocity_index: IntArray = _read_only(np.array(idx))
         self._identity_order = bool(np.all(self.velocity_index == np.arange(self.n)))
         self._inv_idx = _read_only(np.argsort(self.velocity_index))
-        # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
-        pa = self.velocity_index[self.s :][:, None]
-        pu = self.velocity_index[: self.s][None, :]
-        self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
         self.has_continuous_joints = model.nq != model.nv
         self._neutral = pin.neutral(model)
@@ -579,6 +571,14 @@ class Robot:
             return dq if dq is not q else np.array(dq, dtype=float)
         return pin.integrate(self.model, self._neutral, dq)
 
+    def configurations(self, qs: FloatArray) -> FloatArray | list[FloatArray]:
+        """:meth:`configuration_unchecked` of every row of ``qs`` (N, n) (no checks): one array
+        (N, nq) in Pinocchio's order, or a list of N configurations with continuous joints
+        (the stacks of the batched signals and quadratures)."""
+        if self.has_continuous_joints:
+            return [self.configuration_unchecked(x) for x in qs]
+        return qs if self._identity_order else np.ascontiguousarray(qs[:, self._inv_idx])
+
     def minimal_coordinates(self, q_pin: ArrayLike) -> FloatArray:
         """Inverse of :meth:`configuration`: angles in (-pi, pi] for continuous joints."""
         q_pin = validation.vector("Pinocchio configuration", q_pin, self.model.nq)
@@ -791,8 +791,7 @@ class Robot:
             y_a = m_{aa}^{-1} m_{au}(q_u) \\dot q_u + \\dot q_a.
         """
         v = self.check_vector(v, "v")
-        Gam = self.coupling_matrix(q)
-        w = Gam @ v[: self.s]
+        w = self.coupling_matrix(q) @ v[: self.s]
         return -w, w + v[self.s :]
 
     def unactuated_potential(self, q_u: ArrayLike) -> float:
@@ -860,8 +859,10 @@ class Robot:
         fine, ok = _gauss_legendre_coupling(self, q_u[None], epsabs, epsrel)
         if ok[0]:
             return fine[0]
-        s, (rows, cols) = self.s, self._coupling_index
-        q = np.zeros(self.n)
+        s, q = self.s, np.zeros(self.n)
+        pa, pu = self.velocity_index[s:], self.velocity_index[:s]
+        # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
+        rows, cols = np.minimum.outer(pa, pu), np.maximum.outer(pa, pu)
         m_aa = self._mass_matrix(self.configuration_unchecked(q))[s:, s:]
 
         def integrand(t: float) -> FloatArray:
