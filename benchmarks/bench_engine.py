@@ -234,8 +234,8 @@ def _read_parts(tr: pp.Trajectory, repeats: int) -> dict[str, float]:
             steps = (
                 ("pass", lambda b=batch: b._pinocchio_pass(True)),
                 ("loop", lambda b=batch: b._kernel(True, at_law=True)),
-                ("V_u", lambda b=batch: b._potentials()),
-                ("V_N", lambda b=batch: b._coupling()),
+                ("V_u", lambda b=batch: b._potential_parts),
+                ("V_N", lambda b=batch: b._VN),
             )
             for key, step in steps:
                 t0 = clock()
