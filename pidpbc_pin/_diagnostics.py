@@ -335,21 +335,15 @@ def coupling_potentials(robot: Robot, q_u: np.ndarray) -> np.ndarray:
     rules disagree is passed to :meth:`Robot.coupling_potential` (its adaptive quadrature).
     """
     q_u = np.asarray(q_u, dtype=float)
-    N, m = len(q_u), robot.m
-    nonzero = (q_u != 0.0).any(1)
-    rows = None if nonzero.all() else nonzero.nonzero()[0]  # None: every point (V_N(0) = 0)
-    qu = q_u if rows is None else q_u[rows]
-    if len(qu) == 0:
-        return np.zeros((N, m))
-    # read at the call: the tolerances are module settings of pidpbc_pin.robot
-    fine, ok = _gauss_legendre_coupling(robot, qu, _robot.COUPLING_EPSABS, _robot.COUPLING_EPSREL)
-    if rows is None and ok.all():
-        return np.ascontiguousarray(fine)
-    out = np.zeros((N, m))
-    rows = np.arange(N) if rows is None else rows
-    out[rows[ok]] = fine[ok]
-    for r in rows[~ok]:
-        out[r] = robot.coupling_potential(q_u[r])
+    rows = np.flatnonzero((q_u != 0.0).any(1))  # V_N(0) = 0 at the others
+    out = np.zeros((len(q_u), robot.m))
+    if len(rows):
+        # read at the call: the tolerances are module settings of pidpbc_pin.robot
+        eps = (_robot.COUPLING_EPSABS, _robot.COUPLING_EPSREL)
+        fine, ok = _gauss_legendre_coupling(robot, q_u[rows], *eps)
+        out[rows[ok]] = fine[ok]
+        for r in rows[~ok]:
+            out[r] = robot.coupling_potential(q_u[r])
     return out
 
 

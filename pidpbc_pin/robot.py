@@ -252,6 +252,8 @@ class Robot:
         velocity_index: Pinocchio velocity index of each coordinate, (n,) read-only: entry
             i of q in the paper's order is entry ``velocity_index[i]`` of Pinocchio's
             tangent vector.
+        tangent_index: the inverse permutation of ``velocity_index`` (``x[tangent_index]`` is
+            x in Pinocchio's order), or ``None`` when both orders are the same.
         has_continuous_joints: True when some joint is continuous, so that Pinocchio's
             configuration (nq) is not the coordinates (nv) and :meth:`configuration` calls
             ``pin.integrate``.
@@ -308,6 +310,7 @@ class Robot:
         self.velocity_index: IntArray = _read_only(np.array(idx))
         self._identity_order = bool(np.all(self.velocity_index == np.arange(self.n)))
         self._inv_idx = _read_only(np.argsort(self.velocity_index))
+        self.tangent_index: IntArray | None = None if self._identity_order else self._inv_idx
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
         self.has_continuous_joints = model.nq != model.nv
         self._neutral = pin.neutral(model)
@@ -543,12 +546,6 @@ class Robot:
         i = self.velocity_index
         return mat if self._identity_order else mat[np.ix_(i, i)]
 
-    @property
-    def tangent_index(self) -> IntArray | None:
-        """The inverse permutation of :attr:`velocity_index` (``x[tangent_index]`` is x in
-        Pinocchio's order), or ``None`` when both orders are the same."""
-        return None if self._identity_order else self._inv_idx
-
     def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
         return self.spring_stiffness * (q - self.spring_rest)
@@ -642,14 +639,12 @@ class Robot:
         return self._mass_matrix(self.configuration_unchecked(q))
 
     def mass_matrices(self, qs: ArrayLike) -> FloatArray:
-        """M(q) at every row of ``qs`` (N, n) -> (N, n, n): one ``pin.crba`` a row, the
-        mirror of the upper triangle and the reordering done once for the whole stack (the
-        sample banks of the gain and region checks)."""
-        qs = validation.vector("qs", qs, self.n, ndim=2)
-        model, data = self.model, self.data
-        U = np.empty((len(qs), self.n, self.n))
-        for k, q in enumerate(qs):
-            U[k] = pin.crba(model, data, self.configuration_unchecked(q))
+        """M(q) at every row of ``qs`` (N, n) -> (N, n, n): one ``pin.crba`` a row
+        (:mod:`pidpbc_pin._mapped`), the mirror of the upper triangle and the reordering done
+        once for the whole stack (the sample banks of the gain and region checks)."""
+        qs = np.ascontiguousarray(validation.vector("qs", qs, self.n, ndim=2))
+        rows = list(self.configurations(qs))
+        U = _mapped.stack(_mapped.crba_calls(self.model, self.data, rows), qs.shape + (self.n,))
         M = symmetrize_upper(U)
         i = self.velocity_index
         return M if self._identity_order else M[:, i][:, :, i]
@@ -767,14 +762,8 @@ class Robot:
         path; q, v, gen_force are finite float64 vectors (n,) (see :meth:`check_vector`)."""
         if self.has_springs:
             gen_force = gen_force - self.spring_force(q)
-        qdd = pin.aba(
-            self.model,
-            self.data,
-            self.configuration_unchecked(q),
-            self.to_tangent(v),
-            self.to_tangent(gen_force),
-        )
-        return np.array(self.from_tangent(qdd))
+        qp, vp, fp = self.configuration_unchecked(q), self.to_tangent(v), self.to_tangent(gen_force)
+        return np.array(self.from_tangent(pin.aba(self.model, self.data, qp, vp, fp)))
 
     # ------------------------------------------------------------------ paper quantities
     def coupling_matrix(self, q: ArrayLike) -> FloatArray:
