@@ -413,11 +413,7 @@ class PIDPBC(EngineAdapter):
         self.report = _report
         if validation.flag("check_class", check_class):
             self.report = self.check_class()
-        q, self.equilibrium_note = _resolve_q_star(
-            self.robot, q_star, q_star_guess, self.equilibrium_tol
-        )
-        self._assign_equilibrium(q)
-        gain_checks.require_well_posed(self)
+        self._assign_equilibrium(q_star, q_star_guess)
         if _report is None:
             gain_checks.warn_if_not_stabilising(self)
 
@@ -459,20 +455,25 @@ class PIDPBC(EngineAdapter):
             self.filter_a, self.KP, self.KI, self.KD, robot.velocity_index,
         )  # fmt: skip
 
-    def _assign_equilibrium(self, q_star: FloatArray) -> None:
-        """Step 3: q* stored, with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature),
-        s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
+    def _assign_equilibrium(self, q_star: object, guess: object) -> None:
+        """Steps 3 and 4 (and a set-point change): q* resolved (:func:`_resolve_q_star`, the
+        given q* checked by eq. (25) [nabvu1] or the root found for ``"nearest"``) and stored,
+        with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature), s_a = grad V_a(q_a*)
+        and the integrator's equilibrium z1*; then K(q_u*) checked non-singular
+        (:func:`pidpbc_pin.gains.require_well_posed`)."""
         s, robot = self._s, self.robot
-        self.q_star = q_star.copy()
-        self.coupling_potential_star = robot.coupling_potential(q_star[:s])  # s >= 1
+        q, self.equilibrium_note = _resolve_q_star(robot, q_star, guess, self.equilibrium_tol)
+        self.q_star = q.copy()
+        self.coupling_potential_star = robot.coupling_potential(q[:s])  # s >= 1
         # grad V_a at the equilibrium: s_a under A8 (constant).
-        self.potential_slope = robot.potential_gradient(q_star)[s:].copy()
+        self.potential_slope = robot.potential_gradient(q)[s:].copy()
         if self.cancel_potential:
             self.z1_equilibrium = np.zeros(self._m)
         else:
             self.z1_equilibrium = -self.gains.ke * np.linalg.solve(self.KI, self.potential_slope)
         for name in ("q_star", "coupling_potential_star", "potential_slope", "z1_equilibrium"):
             getattr(self, name).setflags(write=False)
+        gain_checks.require_well_posed(self)
 
     # ------------------------------------------------------------------ basics
     def __repr__(self) -> str:
@@ -630,11 +631,7 @@ class PIDPBC(EngineAdapter):
         """The same controller for another equilibrium (validated; gains unchanged);
         ``"nearest"`` with ``q_star_guess`` as in :class:`PIDPBC`."""
         new: PIDPBC = self.with_form(self.form)  # a copy without the caches bound to q*
-        q, new.equilibrium_note = _resolve_q_star(
-            self.robot, q_star, q_star_guess, self.equilibrium_tol
-        )
-        new._assign_equilibrium(q)
-        gain_checks.require_well_posed(new)
+        new._assign_equilibrium(q_star, q_star_guess)
         return new
 
     def integrator_jump(self, q_star_new: ArrayLike) -> FloatArray:
