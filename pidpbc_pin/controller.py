@@ -50,9 +50,10 @@ linearisation, its poles and the stepper are :mod:`pidpbc_pin.linearization` and
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -219,10 +220,8 @@ def _resolve_q_star(
 
 def _check_equilibrium(robot: Robot, q_star: FloatArray, tol: float) -> None:
     """Eq. (25) [nabvu1] at q*, or the EquilibriumError naming the nearest assignable q*."""
-    s = robot.s
-    grad = robot.potential_gradient(q_star)[:s]
-    scale = robot.gradient_scale()
-    residual = float(np.linalg.norm(grad))
+    s, scale = robot.s, robot.gradient_scale()
+    residual = float(np.linalg.norm(robot.potential_gradient(q_star)[:s]))
     if residual <= tol * scale:
         return
     nearest = _nearest_equilibrium(robot, q_star, tol)
@@ -310,11 +309,9 @@ class Gains:
         KP, KI, KD = (_as_matrix(k, getattr(self, k), m, k != "KD") for k in ("KP", "KI", "KD"))
         return KP, KI, KD
 
-    def replace(self, **changes: ArrayLike) -> Gains:
+    def replace(self, **changes: Any) -> Gains:
         """A copy with some gains changed (for gain sweeps)."""
-        values = {k: getattr(self, k) for k in ("ke", "ka", "ku", "KP", "KI", "KD")}
-        values.update(changes)
-        return Gains(**values)
+        return dataclasses.replace(self, **changes)
 
     def output_matrix(self, X: FloatArray) -> FloatArray:
         """:math:`\\Gamma = [(k_a - k_u) X,\\ k_a I_m]` (m, n), the matrix of
@@ -364,6 +361,18 @@ class PIDPBC(EngineAdapter):
             q_u* and the q_a* taken; ``[3.14, 0]`` picks the upright state of a pendulum
             that hangs at 0.
 
+    Attributes:
+        q_star: the equilibrium q* (n,), read-only.
+        coupling_potential_star: :math:`V_N(q_u^\\star)` (m,), read-only: the constant of
+            eq. (24) [z11] at the set point.
+        potential_slope: :math:`s_a = \\nabla V_a(q_a^\\star)` (m,) [N] or [N m], read-only
+            (the slope of the affine V_a of A8, which the integrator balances without
+            cancellation).
+        z1_equilibrium: integrator value at the equilibrium (m,), read-only: 0, or
+            :math:`-k_e K_I^{-1} s_a` without cancellation.
+        law_parameters: the parameter array of :mod:`pidpbc_pin.law`'s entry points
+            (:func:`law.pack <pidpbc_pin.law.pack>`).
+
     Raises:
         NotInClassError: robot outside the class, or A8 fails when cancel_potential=False.
         EquilibriumError: q_u* is not assignable; the message gives the residual and the
@@ -396,20 +405,15 @@ class PIDPBC(EngineAdapter):
         _report: AssumptionReport | None = None,
     ) -> None:
         self._set_arguments(robot, gains, cancel_potential, derivative, derivative_filter)
-        check_class = validation.flag("check_class", check_class)
         self.equilibrium_tol = validation.tolerance(
             equilibrium_tol, "equilibrium_tol", EQUILIBRIUM_TOLERANCE
         )
         self.assumption_tol = validation.tolerance(assumption_tol, "assumption_tol", None)
         # the construction's named steps, in order
         self.report = _report
-        if check_class:
+        if validation.flag("check_class", check_class):
             self.report = self.check_class()
-        q, self.equilibrium_note = _resolve_q_star(
-            self.robot, q_star, q_star_guess, self.equilibrium_tol
-        )
-        self._assign_equilibrium(q)
-        gain_checks.require_well_posed(self)
+        self._assign_equilibrium(q_star, q_star_guess)
         if _report is None:
             gain_checks.warn_if_not_stabilising(self)
 
@@ -440,50 +444,36 @@ class PIDPBC(EngineAdapter):
         self.robot = robot
         self.gains = gains
         self.derivative = derivative
-        n, s, m = robot.n, robot.s, robot.m
-        self._n, self._s, self._m = n, s, m
+        self._n, self._s, self._m = n, s, m = robot.n, robot.s, robot.m
         self.KP, self.KI, self.KD = gains.matrices(m)
         for mat in (self.KP, self.KI, self.KD):
             mat.setflags(write=False)
         self._zero_n = np.zeros(n)
         self._det_floor = gain_checks.det_floor(gains.ke, m)
-        self._P = law.pack(
+        self.law_parameters = law.pack(
             s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self._det_floor,
             self.filter_a, self.KP, self.KI, self.KD, robot.velocity_index,
         )  # fmt: skip
 
-    def _assign_equilibrium(self, q_star: FloatArray) -> None:
-        """Step 3: q* stored, with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature),
-        s_a = grad V_a(q_a*) and the integrator's equilibrium z1*."""
-        s, m = self._s, self._m
-        self.q_star = q_star.copy()
-        self._VN_star = self.robot.coupling_potential(q_star[:s]) if s else np.zeros(m)
+    def _assign_equilibrium(self, q_star: object, guess: object) -> None:
+        """Steps 3 and 4 (and a set-point change): q* resolved (:func:`_resolve_q_star`, the
+        given q* checked by eq. (25) [nabvu1] or the root found for ``"nearest"``) and stored,
+        with what eq. (24) [z11] needs there: V_N(q_u*) (one quadrature), s_a = grad V_a(q_a*)
+        and the integrator's equilibrium z1*; then K(q_u*) checked non-singular
+        (:func:`pidpbc_pin.gains.require_well_posed`)."""
+        s, robot = self._s, self.robot
+        q, self.equilibrium_note = _resolve_q_star(robot, q_star, guess, self.equilibrium_tol)
+        self.q_star = q.copy()
+        self.coupling_potential_star = robot.coupling_potential(q[:s])  # s >= 1
         # grad V_a at the equilibrium: s_a under A8 (constant).
-        self._s_a = self.robot.potential_gradient(q_star)[s:].copy()
+        self.potential_slope = robot.potential_gradient(q)[s:].copy()
         if self.cancel_potential:
-            self._z1_eq = np.zeros(m)
+            self.z1_equilibrium = np.zeros(self._m)
         else:
-            self._z1_eq = -self.gains.ke * np.linalg.solve(self.KI, self._s_a)
-        for arr in (self.q_star, self._VN_star, self._s_a, self._z1_eq):
-            arr.setflags(write=False)
-
-    @property
-    def coupling_potential_star(self) -> FloatArray:
-        """:math:`V_N(q_u^\\star)` (m,), read-only: the constant of eq. (24) [z11] at the set
-        point."""
-        return self._VN_star
-
-    @property
-    def potential_slope(self) -> FloatArray:
-        """:math:`s_a = \\nabla V_a(q_a^\\star)` (m,) [N] or [N m], read-only (the slope of the
-        affine V_a of A8, which the integrator balances without cancellation)."""
-        return self._s_a
-
-    @property
-    def law_parameters(self) -> FloatArray:
-        """The parameter array of :mod:`pidpbc_pin.law`'s entry points (:func:`law.pack
-        <pidpbc_pin.law.pack>`)."""
-        return self._P
+            self.z1_equilibrium = -self.gains.ke * np.linalg.solve(self.KI, self.potential_slope)
+        for name in ("q_star", "coupling_potential_star", "potential_slope", "z1_equilibrium"):
+            getattr(self, name).setflags(write=False)
+        gain_checks.require_well_posed(self)
 
     # ------------------------------------------------------------------ basics
     def __repr__(self) -> str:
@@ -493,11 +483,6 @@ class PIDPBC(EngineAdapter):
             f"q_star={np.array2string(self.q_star, precision=4)}, "
             f"cancel_potential={self.cancel_potential}, derivative={self.derivative!r})"
         )
-
-    @property
-    def z1_equilibrium(self) -> FloatArray:
-        """Integrator value at the equilibrium: 0, or -k_e K_I^-1 s_a without cancellation."""
-        return self._z1_eq
 
     def check_class(self) -> AssumptionReport:
         """Step 2 of the construction (unless ``check_class=False``): the robot's class.
@@ -567,16 +552,14 @@ class PIDPBC(EngineAdapter):
         z1 = np.zeros((1, self._m))
         law.load()
         law.evaluate_many(
-            Mu[None], C[None], gp[None], spring[None], v[None], z1, self._P, with_c, out
+            Mu[None], C[None], gp[None], spring[None], v[None], z1, self.law_parameters, with_c, out
         )
         return out
 
     def input_u(self, q: ArrayLike, tau: ArrayLike) -> FloatArray:
         """The PID's input signal: u = tau - grad V_a(q_a) (eq. (4) [utau]), or tau (Prop. 4)."""
-        tau = np.asarray(tau, dtype=float)
-        if not self.cancel_potential:
-            return tau.copy()
-        return tau - self.robot.potential_gradient(q)[self._s :]
+        tau = np.array(tau, dtype=float)
+        return tau - self.robot.potential_gradient(q)[self._s :] if self.cancel_potential else tau
 
     # ------------------------------------------------------------------ the control law
     def torque(
@@ -613,7 +596,7 @@ class PIDPBC(EngineAdapter):
         gravity (:func:`pidpbc_pin.law.torque`)."""
         Mu, C, gp, spring = self.robot.pinocchio_terms(q, v)
         law.load()
-        return law.torque(Mu, C, gp, spring, v, z1, self._P)
+        return law.torque(Mu, C, gp, spring, v, z1, self.law_parameters)
 
     # ------------------------------------------------------------------ equilibrium assignment
     def initial_integrator(self, q: ArrayLike) -> FloatArray:
@@ -632,7 +615,11 @@ class PIDPBC(EngineAdapter):
         s = self._s
         g = self.gains
         VN = self.robot.coupling_potential(q[:s])
-        return g.ka * (q[s:] - self.q_star[s:]) + (g.ka - g.ku) * (VN - self._VN_star) + self._z1_eq
+        return (
+            g.ka * (q[s:] - self.q_star[s:])
+            + (g.ka - g.ku) * (VN - self.coupling_potential_star)
+            + self.z1_equilibrium
+        )
 
     def static_torque(self, q: ArrayLike, v: ArrayLike, z2: ArrayLike | None = None) -> FloatArray:
         """Torque of the static state feedback where z1 = :meth:`initial_integrator` (q)."""
@@ -644,11 +631,7 @@ class PIDPBC(EngineAdapter):
         """The same controller for another equilibrium (validated; gains unchanged);
         ``"nearest"`` with ``q_star_guess`` as in :class:`PIDPBC`."""
         new: PIDPBC = self.with_form(self.form)  # a copy without the caches bound to q*
-        q, new.equilibrium_note = _resolve_q_star(
-            self.robot, q_star, q_star_guess, self.equilibrium_tol
-        )
-        new._assign_equilibrium(q)
-        gain_checks.require_well_posed(new)
+        new._assign_equilibrium(q_star, q_star_guess)
         return new
 
     def integrator_jump(self, q_star_new: ArrayLike) -> FloatArray:
@@ -673,8 +656,8 @@ class PIDPBC(EngineAdapter):
         s, g = self._s, self.gains
         return (
             -g.ka * (new.q_star[s:] - self.q_star[s:])
-            - (g.ka - g.ku) * (new.coupling_potential_star - self._VN_star)
-            + (new.z1_equilibrium - self._z1_eq)
+            - (g.ka - g.ku) * (new.coupling_potential_star - self.coupling_potential_star)
+            + (new.z1_equilibrium - self.z1_equilibrium)
         )
 
     # ------------------------------------------------------------------ Lyapunov terms
@@ -712,7 +695,7 @@ class PIDPBC(EngineAdapter):
         q = self.robot.check_vector(q)
         s = self._s
         g = self.gains
-        w = self.initial_integrator(q) - self._z1_eq
+        w = self.initial_integrator(q) - self.z1_equilibrium
         return g.ke * g.ku * self.robot.unactuated_potential(q[:s]) + 0.5 * float(w @ self.KI @ w)
 
     def lyapunov(self, q: ArrayLike, v: ArrayLike) -> float:
@@ -740,7 +723,7 @@ class PIDPBC(EngineAdapter):
         H_u, H_a = robot.storage_functions(q, v)
         if not self.cancel_potential:
             s = self._s
-            V0 = float(self._s_a @ robot.coupling_potential(q[:s]))
+            V0 = float(self.potential_slope @ robot.coupling_potential(q[:s]))
             H_u = H_u - V0
             H_a = H_a + robot.actuated_potential(q[s:]) + V0
         yd = self.y_d(q, v)

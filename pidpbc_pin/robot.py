@@ -44,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike
 
-from . import _loading, _meshes, _urdf, validation
+from . import _loading, _mapped, _meshes, _urdf, validation
 from ._lazy import lazy_type
 from ._loading import MASS_MATRIX_RTOL, PINOCCHIO_NO_LIMIT, joint_ids
 from ._urdf import INERTIA_RTOL
@@ -164,6 +164,43 @@ def _gauss_legendre_01(k: int) -> tuple[tuple[float, float], ...]:
     return tuple(zip((0.5 * (x + 1.0)).tolist(), (0.5 * w).tolist(), strict=False))
 
 
+def _gauss_legendre_coupling(
+    robot: Robot, q_u: FloatArray, epsabs: float, epsrel: float
+) -> tuple[FloatArray, np.ndarray]:
+    """V_N at N points q_u (N, s) by the two Gauss-Legendre rules of :data:`COUPLING_NODES`
+    (read at the call), and whether each point's two values agree to
+    ``epsabs + epsrel |V_N|``: (V_N (N, m) by the finer rule, agreement (N,)).
+
+    :math:`V_N(q_u) = \\int_0^1 m_{aa}^{-1} m_{au}(t q_u)\\, q_u\\, dt` with m_aa at q = 0,
+    the ``pin.crba`` calls of every node of every point in one loop (:mod:`pidpbc_pin._mapped`)
+    and the sums vectorised over the points; each rule's sum runs over its nodes in order,
+    :math:`((w_0 f_0 + w_1 f_1) + w_2 f_2) + \\dots` (``np.add.accumulate``, sequential by
+    definition). The one quadrature rule behind :meth:`Robot.coupling_potential` and the
+    batched signals (:func:`pidpbc_pin._diagnostics.coupling_potentials`).
+    """
+    s, n, m = robot.s, robot.n, robot.m
+    rules = [np.array(_gauss_legendre_01(k)).T for k in COUPLING_NODES]  # (t, w) each
+    ts = np.concatenate([t for t, _ in rules])
+    nodes = np.multiply.outer(ts, q_u).reshape(-1, s)  # t q_u, node-major
+    Q = np.zeros((len(nodes) + 1, n))  # the nodes, then q = 0 for m_aa
+    Q[:-1, :s] = nodes
+    rows = list(robot.configurations(Q))
+    Ms = _mapped.stack(_mapped.crba_calls(robot.model, robot.data, rows), (len(Q), n, n))
+    pu, pa = robot.velocity_index[:s], robot.velocity_index[s:]
+    m_aa = symmetrize_upper(Ms[-1])[np.ix_(pa, pa)]  # M(0)'s, as Robot.mass_matrix has it
+    # m_au (m, s) from crba's upper triangle, where entry (a, u) sits at (min, max)
+    au = (np.minimum.outer(pa, pu), np.maximum.outer(pa, pu))
+    blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(q_u), m, s)
+    f = np.einsum("knij,nj->kni", blocks, q_u)  # m_au(t q_u) q_u at every node
+    sums, start = [], 0
+    for t, w in rules:
+        terms = w[:, None, None] * f[start : start + len(t)]  # w_j f_j
+        sums.append(np.linalg.solve(m_aa, np.add.accumulate(terms, axis=0)[-1].T).T)
+        start += len(t)
+    coarse, fine = sums
+    return fine, (np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)).all(1)
+
+
 def _check_spring(jname: str, spec: object) -> Spring:
     """A :class:`Spring` from k, (k,), (k, rest) or a Spring, each number real and finite."""
     if isinstance(spec, Spring):
@@ -215,6 +252,8 @@ class Robot:
         velocity_index: Pinocchio velocity index of each coordinate, (n,) read-only: entry
             i of q in the paper's order is entry ``velocity_index[i]`` of Pinocchio's
             tangent vector.
+        tangent_index: the inverse permutation of ``velocity_index`` (``x[tangent_index]`` is
+            x in Pinocchio's order), or ``None`` when both orders are the same.
         has_continuous_joints: True when some joint is continuous, so that Pinocchio's
             configuration (nq) is not the coordinates (nv) and :meth:`configuration` calls
             ``pin.integrate``.
@@ -271,10 +310,7 @@ class Robot:
         self.velocity_index: IntArray = _read_only(np.array(idx))
         self._identity_order = bool(np.all(self.velocity_index == np.arange(self.n)))
         self._inv_idx = _read_only(np.argsort(self.velocity_index))
-        # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
-        pa = self.velocity_index[self.s :][:, None]
-        pu = self.velocity_index[: self.s][None, :]
-        self._coupling_index = (np.minimum(pa, pu), np.maximum(pa, pu))
+        self.tangent_index: IntArray | None = None if self._identity_order else self._inv_idx
         self.joint_kinds = tuple(kind_of[c] for c in self.coordinate_names)
         self.has_continuous_joints = model.nq != model.nv
         self._neutral = pin.neutral(model)
@@ -510,12 +546,6 @@ class Robot:
         i = self.velocity_index
         return mat if self._identity_order else mat[np.ix_(i, i)]
 
-    @property
-    def tangent_index(self) -> IntArray | None:
-        """The inverse permutation of :attr:`velocity_index` (``x[tangent_index]`` is x in
-        Pinocchio's order), or ``None`` when both orders are the same."""
-        return None if self._identity_order else self._inv_idx
-
     def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
         return self.spring_stiffness * (q - self.spring_rest)
@@ -537,6 +567,14 @@ class Robot:
             # the gather of a permuted order is already a fresh array
             return dq if dq is not q else np.array(dq, dtype=float)
         return pin.integrate(self.model, self._neutral, dq)
+
+    def configurations(self, qs: FloatArray) -> FloatArray | list[FloatArray]:
+        """:meth:`configuration_unchecked` of every row of ``qs`` (N, n) (no checks): one array
+        (N, nq) in Pinocchio's order, or a list of N configurations with continuous joints
+        (the stacks of the batched signals and quadratures)."""
+        if self.has_continuous_joints:
+            return [self.configuration_unchecked(x) for x in qs]
+        return qs if self._identity_order else np.ascontiguousarray(qs[:, self._inv_idx])
 
     def minimal_coordinates(self, q_pin: ArrayLike) -> FloatArray:
         """Inverse of :meth:`configuration`: angles in (-pi, pi] for continuous joints."""
@@ -601,14 +639,12 @@ class Robot:
         return self._mass_matrix(self.configuration_unchecked(q))
 
     def mass_matrices(self, qs: ArrayLike) -> FloatArray:
-        """M(q) at every row of ``qs`` (N, n) -> (N, n, n): one ``pin.crba`` a row, the
-        mirror of the upper triangle and the reordering done once for the whole stack (the
-        sample banks of the gain and region checks)."""
-        qs = validation.vector("qs", qs, self.n, ndim=2)
-        model, data = self.model, self.data
-        U = np.empty((len(qs), self.n, self.n))
-        for k, q in enumerate(qs):
-            U[k] = pin.crba(model, data, self.configuration_unchecked(q))
+        """M(q) at every row of ``qs`` (N, n) -> (N, n, n): one ``pin.crba`` a row
+        (:mod:`pidpbc_pin._mapped`), the mirror of the upper triangle and the reordering done
+        once for the whole stack (the sample banks of the gain and region checks)."""
+        qs = np.ascontiguousarray(validation.vector("qs", qs, self.n, ndim=2))
+        rows = list(self.configurations(qs))
+        U = _mapped.stack(_mapped.crba_calls(self.model, self.data, rows), qs.shape + (self.n,))
         M = symmetrize_upper(U)
         i = self.velocity_index
         return M if self._identity_order else M[:, i][:, :, i]
@@ -678,18 +714,9 @@ class Robot:
         The arrays are Pinocchio's work buffers: read them before the next call.
         """
         model, data = self.model, self.data
-        # configuration_unchecked and to_tangent written out (a hot path: two calls fewer)
-        if self._identity_order:
-            dq, vt = q, v
-        else:
-            inv = self._inv_idx
-            dq, vt = q[inv], v[inv]
-        if not self.has_continuous_joints:
-            qp = np.array(dq, dtype=float) if dq is q else dq
-        else:
-            qp = pin.integrate(model, self._neutral, dq)
+        qp = self.configuration_unchecked(q)
         Mu = pin.crba(model, data, qp)
-        C = pin.computeCoriolisMatrix(model, data, qp, vt)
+        C = pin.computeCoriolisMatrix(model, data, qp, self.to_tangent(v))
         gp = pin.computeGeneralizedGravity(model, data, qp)
         spring = self.spring_force(q) if self.has_springs else self._zero_force
         return Mu, C, gp, spring
@@ -735,14 +762,8 @@ class Robot:
         path; q, v, gen_force are finite float64 vectors (n,) (see :meth:`check_vector`)."""
         if self.has_springs:
             gen_force = gen_force - self.spring_force(q)
-        qdd = pin.aba(
-            self.model,
-            self.data,
-            self.configuration_unchecked(q),
-            self.to_tangent(v),
-            self.to_tangent(gen_force),
-        )
-        return np.array(self.from_tangent(qdd))
+        qp, vp, fp = self.configuration_unchecked(q), self.to_tangent(v), self.to_tangent(gen_force)
+        return np.array(self.from_tangent(pin.aba(self.model, self.data, qp, vp, fp)))
 
     # ------------------------------------------------------------------ paper quantities
     def coupling_matrix(self, q: ArrayLike) -> FloatArray:
@@ -759,8 +780,7 @@ class Robot:
             y_a = m_{aa}^{-1} m_{au}(q_u) \\dot q_u + \\dot q_a.
         """
         v = self.check_vector(v, "v")
-        Gam = self.coupling_matrix(q)
-        w = Gam @ v[: self.s]
+        w = self.coupling_matrix(q) @ v[: self.s]
         return -w, w + v[self.s :]
 
     def unactuated_potential(self, q_u: ArrayLike) -> float:
@@ -825,27 +845,20 @@ class Robot:
         q_u = self.check_vector(np.atleast_1d(q_u), "q_u", self.s)
         if not np.any(q_u):
             return np.zeros(self.m)
-        s = self.s
-        rows, cols = self._coupling_index
-        q = np.zeros(self.n)
-        model, data = self.model, self.data
-
-        def m_au_qu(t: float) -> FloatArray:
-            # m_au(t q_u) q_u, read from the upper triangle crba fills (no symmetrisation)
-            q[:s] = t * q_u
-            Mu = pin.crba(model, data, self.configuration_unchecked(q))
-            return Mu[rows, cols] @ q_u
-
+        fine, ok = _gauss_legendre_coupling(self, q_u[None], epsabs, epsrel)
+        if ok[0]:
+            return fine[0]
+        s, q = self.s, np.zeros(self.n)
+        pa, pu = self.velocity_index[s:], self.velocity_index[:s]
+        # entries (row, col) of Pinocchio's upper triangle holding our block m_au (m, s)
+        rows, cols = np.minimum.outer(pa, pu), np.maximum.outer(pa, pu)
         m_aa = self._mass_matrix(self.configuration_unchecked(q))[s:, s:]
-        coarse, fine = (
-            np.linalg.solve(m_aa, sum(w * m_au_qu(t) for t, w in _gauss_legendre_01(k)))
-            for k in COUPLING_NODES
-        )
-        if np.all(np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)):
-            return np.asarray(fine, dtype=float)
 
         def integrand(t: float) -> FloatArray:
-            return cast("FloatArray", np.linalg.solve(m_aa, m_au_qu(t)))
+            # m_aa^-1 m_au(t q_u) q_u, m_au read from the upper triangle crba fills
+            q[:s] = t * q_u
+            Mu = pin.crba(self.model, self.data, self.configuration_unchecked(q))
+            return cast("FloatArray", np.linalg.solve(m_aa, Mu[rows, cols] @ q_u))
 
         from scipy.integrate import quad_vec
 
