@@ -32,6 +32,7 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
 import math
@@ -43,8 +44,8 @@ import threading
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager, suppress
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
+from contextlib import closing, contextmanager, suppress
 from dataclasses import dataclass, replace
 from typing import (
     TYPE_CHECKING,
@@ -755,6 +756,7 @@ class _Plan:
     extras: list[Keywords]
     common: Keywords
     settling: Settling
+    keep: bool = False  # keep_trajectories
 
     @property
     def N(self) -> int:
@@ -948,35 +950,22 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> _progress.Bar | 
     return _progress.make_bar("simulate_many", total, "run")
 
 
-def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _progress.Bar | None) -> None:
-    """Append the tasks' results to ``out`` as they come (any order), counted on the progress
-    bar: whatever stops the batch, ``out`` holds every task that came back before."""
-    for rows in results:
-        out.append(rows)
-        if bar is not None:
-            bar.update(len(rows.run))
+#: Where the tasks' rows come from, as they come back (any order).
+_Source: TypeAlias = "Generator[_Rows, None, None]"
 
 
-def _run_joblib(
-    shipped: _Shipped,
-    plan: _Plan,
-    chunks: list[_Chunk],
-    keep: bool,
-    out: list[_Rows],
-    bar: _progress.Bar | None,
-    workers: int,
-) -> None:
+def _joblib_rows(shipped: _Shipped, plan: _Plan, chunks: list[_Chunk], workers: int) -> _Source:
+    """The tasks' rows from joblib's local worker processes, as they come (any order)."""
     from joblib import Parallel, delayed
 
     # Every task carries the controller's pickle (bytes, a few tens of kB); a worker process
     # unpickles it on its first task only and reuses that copy for the others.
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
-    me = os.getpid()
-    run = delayed(_run_shipped)
-    tasks = (run(shipped, plan.common, c, keep, plan.settling, me) for c in chunks)
-    results = parallel(tasks)
+    me, run = os.getpid(), delayed(_run_shipped)
+    results = parallel(run(shipped, plan.common, c, plan.keep, plan.settling, me) for c in chunks)
     try:
-        _collect(results, out, bar)
+        for rows in results:  # noqa: UP028 - `yield from` would close it outside the filter
+            yield rows
     finally:
         # Stopped between two results (Ctrl-C, SIGTERM): closing the generator makes joblib
         # kill its worker processes now rather than whenever the generator is collected.
@@ -990,15 +979,9 @@ def _run_joblib(
 _RESHIPMENTS = 3
 
 
-def _run_dask(
-    shipped: _Shipped,
-    plan: _Plan,
-    chunks: list[_Chunk],
-    keep: bool,
-    out: list[_Rows],
-    bar: _progress.Bar | None,
-    client: Client,
-) -> None:
+def _dask_rows(shipped: _Shipped, plan: _Plan, chunks: list[_Chunk], client: Client) -> _Source:
+    """The tasks' rows from a Dask cluster, as they come (any order); closed early, the
+    tasks still pending are cancelled."""
     from dask.distributed import CancelledError, as_completed
 
     # The controller's pickle goes to every worker once, not with every task; each worker
@@ -1009,9 +992,8 @@ def _run_dask(
         return client.scatter(shipped, broadcast=True, hash=False)
 
     def submit(remote: Any, chunk: _Chunk) -> Any:
-        return client.submit(
-            _run_shipped, remote, plan.common, chunk, keep, plan.settling, pure=False
-        )
+        args = (remote, plan.common, chunk, plan.keep, plan.settling)
+        return client.submit(_run_shipped, *args, pure=False)
 
     remote, shipment = ship(), 0  # the current copy, and how many were sent before it
     pending = {submit(remote, c): (k, shipment) for k, c in enumerate(chunks)}
@@ -1032,7 +1014,7 @@ def _run_dask(
                 pending[again] = (k, shipment)
                 done.add(again)
                 continue
-            _collect((rows,), out, bar)
+            yield rows
     finally:
         client.cancel([*pending, remote])
 
@@ -1088,13 +1070,10 @@ def _chunk_size(chunk_size: object, N: int, workers: int) -> int:
     """Runs per task: ``chunk_size``, or N / (4 x workers) rounded up, within [1, 64]."""
     if chunk_size is None:
         return min(_MAX_CHUNK, max(1, math.ceil(N / (_TASKS_PER_WORKER * workers))))
-    if (
-        isinstance(chunk_size, (int, np.integer))
-        and not isinstance(chunk_size, bool)
-        and chunk_size >= 1
-    ):
-        return int(chunk_size)
-    raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    size = validation.integer("chunk_size", chunk_size)
+    if size < 1:
+        raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    return size
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -1244,25 +1223,33 @@ def simulate_many(
     jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
     chunks = [jobs[k : k + size] for k in range(0, plan.N, size)]
     shipped = None if kind == "serial" else _ship(ctrl)  # pickled once, before any run
-    keep = bool(keep_trajectories)
+    plan.keep = bool(keep_trajectories)
     rows: list[_Rows] = []  # the tasks' rows, as they come back
+    how = {"backend": kind, "workers": workers, "chunk_size": size}
 
     def table(why: str | None = None) -> BatchResult:
-        done = rows if why is None else _with_missing(rows, plan.N, ctrl, keep, why)
-        elapsed = time.perf_counter() - t0
-        return _table(ctrl, plan, done, keep, kind, workers, size, elapsed)
+        done = rows if why is None else _with_missing(rows, plan, ctrl, why)
+        return _table(ctrl, plan, done, elapsed=time.perf_counter() - t0, **how)
 
     bar = _progress_bar(progress, plan.N, len(chunks))
     t0 = time.perf_counter()
     try:
         with _sigterm_exits():
             if shipped is None:  # one run a call, so that Ctrl-C keeps every run done before
-                done = (_run_chunk(ctrl, plan.common, [job], keep, plan.settling) for job in jobs)
-                _collect(done, rows, bar)
+                run = functools.partial(_run_chunk, ctrl, plan.common)
+                results: _Source = (run([job], plan.keep, plan.settling) for job in jobs)
             elif client is None:
-                _run_joblib(shipped, plan, chunks, keep, rows, bar, workers)
+                results = _joblib_rows(shipped, plan, chunks, workers)
             else:
-                _run_dask(shipped, plan, chunks, keep, rows, bar, client)
+                results = _dask_rows(shipped, plan, chunks, client)
+            # whatever stops the batch, `rows` holds every task that came back before; a
+            # stop between two results closes the source (joblib kills its workers now,
+            # Dask's pending tasks are cancelled)
+            with closing(results):
+                for part in results:
+                    rows.append(part)
+                    if bar is not None:
+                        bar.update(len(part.run))
     except KeyboardInterrupt as exc:
         why = "the batch was interrupted (KeyboardInterrupt) before this run came back"
         raise BatchInterrupted(table(why)) from exc
@@ -1289,18 +1276,16 @@ def simulate_many(
     return result
 
 
-def _with_missing(
-    parts: list[_Rows], N: int, ctrl: Controller, keep: bool, why: str
-) -> list[_Rows]:
+def _with_missing(parts: list[_Rows], plan: _Plan, ctrl: Controller, why: str) -> list[_Rows]:
     """``parts`` and one more task's rows: a ``"missing"`` row (message ``why``) for each of
-    the N runs that no part holds."""
-    done = np.zeros(N, dtype=bool)
+    the runs that no part holds."""
+    done = np.zeros(plan.N, dtype=bool)
     for part in parts:
         done[part.run] = True
     values = np.full(ctrl.robot.n + ctrl.robot.m + len(_SCALARS), np.nan)
     values[-1] = 0.0  # not converged
     lost: list[_Row] = [(int(i), MISSING, why, values, 0, None) for i in np.flatnonzero(~done)]
-    return [*parts, _pack(lost, keep)] if lost else parts
+    return [*parts, _pack(lost, plan.keep)] if lost else parts
 
 
 @contextmanager
@@ -1331,16 +1316,9 @@ def _sigterm_exits() -> Iterator[None]:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _table(
-    ctrl: Controller,
-    plan: _Plan,
-    parts: list[_Rows],
-    keep: bool,
-    kind: str,
-    workers: int,
-    size: int,
-    elapsed: float,
-) -> BatchResult:
+def _table(ctrl: Controller, plan: _Plan, parts: list[_Rows], **how: Any) -> BatchResult:
+    """The batch's table from the tasks' rows (``how``: backend, workers, chunk_size,
+    elapsed)."""
     robot = ctrl.robot
     n, m = robot.n, robot.m
     # input order, whatever order the tasks came in (a batch has at least one run)
@@ -1349,7 +1327,7 @@ def _table(
     status = [s for p in parts for s in p.status]
     message = [s for p in parts for s in p.message]
     trajs = None
-    if keep:
+    if plan.keep:
         every = [t for p in parts for t in (p.trajectories or (None,) * len(p.run))]
         trajs = tuple(every[i] for i in order)
         for t in trajs:  # workers send trajectories without their controller: ctrl is it
@@ -1370,8 +1348,5 @@ def _table(
         coordinate_names=tuple(robot.coordinate_names),
         actuated_names=tuple(getattr(robot, "actuated_joints", ())),
         robot_name=str(getattr(robot, "name", "")),
-        backend=kind,
-        workers=workers,
-        chunk_size=size,
-        elapsed=elapsed,
+        **how,
     )

@@ -28,7 +28,7 @@ class _Signals:
     acceleration per sample and the diagnostics come from ``diagnostics`` (or are ``None``).
     """
 
-    def __init__(self, loop: ClosedLoop) -> None:
+    def __init__(self, loop: ClosedLoop, qdd: FloatArray | None = None) -> None:
         # the records: states in the loop's layout (x = (q, v, xi, aux, w)), held xi and tau
         self.t, X, self.seg, xi_held, tau = loop.records.arrays()
         self.loop, self.N, n = loop, self.t.shape[0], loop.n
@@ -37,7 +37,7 @@ class _Signals:
         self.aux = X[:, loop.i_aux : loop.i_w].copy() if loop.n_aux else None
         self.w = X[:, loop.i_w].copy() if loop.opts.record_dissipation else None
         self.held = tau.copy() if loop.sampled else None
-        self._values: dict[str, FloatArray | None] = {}
+        self._values: dict[str, FloatArray | None] = {} if qdd is None else {"qdd": qdd}
 
     @functools.cached_property
     def batches(self) -> list[tuple[slice, SignalBatchLike]]:
@@ -220,10 +220,13 @@ def _limit_reports(loop: ClosedLoop, sig: _Signals) -> dict[str, Any]:
     return out
 
 
-def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajectory:
-    """The :class:`Trajectory` of a finished run."""
+def assemble(
+    loop: ClosedLoop, status: str, message: str, wall: float, qdd: FloatArray | None = None
+) -> Trajectory:
+    """The :class:`Trajectory` of a finished run; ``qdd`` (N, n) the engine's own
+    accelerations at the samples (MuJoCo's), else computed from the plant when asked for."""
     o = loop.opts
-    sig = _Signals(loop)
+    sig = _Signals(loop, qdd)
     n = loop.n
     set_points = np.array([c.q_star for c in o.controllers], dtype=float).reshape(-1, n)
     q_star = set_points[sig.seg]  # the set point of each sample's segment (N, n)

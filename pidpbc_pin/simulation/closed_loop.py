@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, cast
@@ -442,6 +443,32 @@ def progress_reporter(o: Options) -> Callable[[float], None] | None:
             next_report[0] = t + 0.01 * t_final
 
     return report
+
+
+def run_loop(
+    loop: ClosedLoop,
+    run: Callable[[], Stop | None],
+    record: Callable[[float, np.ndarray], None] | None = None,
+) -> tuple[str, str, float]:
+    """(status, message, wall time [s]) of ``run()``, an engine's march over the run that
+    returns its :class:`Stop` or None (a :class:`NonFinite` it raises is its stop). The
+    overflow of an integrator's trial points is handled, not warned about. A stopped run
+    ends on its last point of the solution (``Stop.t_ok`` where (t, x) is a trial point),
+    kept by ``record`` (default :meth:`ClosedLoop.record`) when it is finite and later than
+    the last sample."""
+    wall0 = time.perf_counter()
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        try:
+            stop = run()
+        except NonFinite as exc:
+            stop = Stop(exc.status, exc.t, exc.x, exc.what)
+    wall = time.perf_counter() - wall0
+    if stop is not None:
+        t, x = (stop.t, stop.x) if stop.t_ok is None else (stop.t_ok, stop.x_ok)
+        times = loop.records.t
+        if x is not None and finite(x[: 2 * loop.n]) and (not times or t > times[-1]):
+            (record or loop.record)(t, x)
+    return (*stop_message(loop, stop), wall)
 
 
 def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:

@@ -5,25 +5,16 @@ Its options beyond the contract's keywords come in three groups (:class:`Solver`
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
-import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import ConfigurationError
 from ..protocols import SeedLike, TorqueLimits
 from ..robot import Robot
 from .assemble import assemble
-from .closed_loop import (
-    ClosedLoop,
-    NonFinite,
-    Stop,
-    check_initial_law,
-    progress_reporter,
-    stop_message,
-)
+from .closed_loop import ClosedLoop, check_initial_law, progress_reporter, run_loop
 from .continuous import run_continuous
 from .options import Feedback, Options, Physics, Solver, make_options
 from .protocol import Controller
@@ -38,21 +29,8 @@ def run_pinocchio(o: Options) -> Trajectory:
     check_initial_law(o)
     loop = ClosedLoop(o)
     report = progress_reporter(o)
-    wall0 = time.perf_counter()
-    # Trial points of a rejected step may overflow; that is handled, not warned about.
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        try:
-            stop, _ = (run_sampled if loop.sampled else run_continuous)(loop, report)
-        except NonFinite as exc:
-            stop = Stop(exc.status, exc.t, exc.x, exc.what)
-    wall = time.perf_counter() - wall0
-    status, message = stop_message(loop, stop)
-    if stop is not None:
-        t_last, x_last = (stop.t, stop.x) if stop.t_ok is None else (stop.t_ok, stop.x_ok)
-        rec = loop.records
-        if x_last is not None and np.all(np.isfinite(x_last[: 2 * loop.n])):
-            if not rec.t or t_last > rec.t[-1]:
-                loop.record(t_last, x_last)
+    march = run_sampled if loop.sampled else run_continuous
+    status, message, wall = run_loop(loop, lambda: march(loop, report)[0])
     return assemble(loop, status, message, wall)
 
 

@@ -52,7 +52,6 @@ import importlib
 import math
 import os
 import re
-import time
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
@@ -67,14 +66,7 @@ from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
 from ..protocols import FloatArray
 from ..robot import Robot
 from .assemble import assemble
-from .closed_loop import (
-    ClosedLoop,
-    NonFinite,
-    Stop,
-    check_initial_law,
-    progress_reporter,
-    stop_message,
-)
+from .closed_loop import ClosedLoop, NonFinite, check_initial_law, progress_reporter, run_loop
 from .engine import ENGINES, simulate
 from .options import Options, given, set_field
 from .protocol import Controller
@@ -531,14 +523,6 @@ class _MujocoRun:
         self.loop.record(t, x)
         self.qdd.append(d.qacc[plant.dof_index].copy())
 
-    def run(self) -> Stop | None:
-        """Every segment, on the schedule of the Pinocchio engine's sampled-data mode
-        (:func:`~pidpbc_pin.simulation.sampled.march`); the engine's ``Stop`` or None."""
-        try:
-            return march(self.loop, self.tick, self.record, self.integrate)[0]
-        except NonFinite as exc:
-            return Stop(exc.status, exc.t, exc.x, exc.what)
-
 
 def run_mujoco(o: Options) -> Trajectory:
     """``simulate(..., engine="mujoco")``: the sampled-data closed loop on MuJoCo.
@@ -596,28 +580,14 @@ def run_mujoco(o: Options) -> Trajectory:
     # diagnostics fall back to the controller's own V_N(q_u) per sample
     loop = ClosedLoop(o, auxiliary=False)
     run = _MujocoRun(loop, plant, progress_reporter(o))
-    wall0 = time.perf_counter()
-    with np.errstate(over="ignore", invalid="ignore"):
-        stop = run.run()
-    wall = time.perf_counter() - wall0
-    status, message = stop_message(loop, stop)
-    if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
-        if not loop.records.t or stop.t > loop.records.t[-1]:
-            run.record(stop.t, stop.x)
+    status, message, wall = run_loop(
+        loop, lambda: march(loop, run.tick, run.record, run.integrate)[0], run.record
+    )
     # the engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev
-    traj = assemble(loop, status, message, wall)
-    qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
-    deferred = traj.__dict__["_deferred"]  # the signals stay deferred; qdd is MuJoCo's
-
-    def evaluate(part: str = "all") -> dict[str, FloatArray | None]:
-        values = {} if part == "qdd" else dict(deferred(part))
-        values["qdd"] = qdd
-        return values
-
-    traj.__dict__["_deferred"] = evaluate
+    qdd = np.array(run.qdd, dtype=float).reshape(-1, loop.n)
+    traj = assemble(loop, status, message, wall, qdd)
     traj.engine = "mujoco"
-    model = run.plant.model
-    stages = 4 if model.opt.integrator == run.plant.mj.mjtIntegrator.mjINT_RK4 else 1
+    stages = 4 if plant.model.opt.integrator == plant.mj.mjtIntegrator.mjINT_RK4 else 1
     traj.nfev = stages * run.i
     return traj
 
