@@ -52,7 +52,6 @@ from typing import (
     Any,
     NamedTuple,
     TypeAlias,
-    TypedDict,
     Union,
     cast,
     overload,
@@ -116,16 +115,6 @@ Keywords: TypeAlias = "dict[str, Any]"
 Backend: TypeAlias = Union[str, Client, None]  # noqa: UP007 - on 3.10 `|` refuses a lazy_type
 #: What ``Physics(disturbance=)`` of ``simulate`` accepts: a constant (m,) or a function of t [s].
 Disturbance: TypeAlias = "ArrayLike | Callable[[float], ArrayLike] | None"
-
-
-class Settling(TypedDict, total=False):
-    """Keywords of :meth:`Trajectory.settling_time <pidpbc_pin.Trajectory.settling_time>`
-    for the settling-time column of a batch (``simulate_many(..., settling=)``)."""
-
-    band: float
-    coordinates: Iterable[str | int] | str | int | None
-    absolute: float | Sequence[float] | None
-    reference: str
 
 
 # Per-run arguments of simulate_many -> the simulate() keyword each one feeds.
@@ -550,7 +539,7 @@ def _pack(rows: Sequence[_Row], keep: bool) -> _Rows:
 _Chunk: TypeAlias = "list[tuple[int, np.ndarray, np.ndarray, Keywords]]"
 
 
-def _summary(traj: Trajectory, settling: Settling) -> list[float]:
+def _summary(traj: Trajectory, settling: Keywords) -> list[float]:
     """final_error, peak_torque, error_norm, settling_time, t_end of a run (NaN for a torque
     column without a finite sample)."""
     err = np.asarray(traj.final_error(), dtype=float)
@@ -562,7 +551,7 @@ def _summary(traj: Trajectory, settling: Settling) -> list[float]:
 
 
 def _run_chunk(
-    ctrl: Controller, common: Keywords, jobs: _Chunk, keep: bool, settling: Settling
+    ctrl: Controller, common: Keywords, jobs: _Chunk, keep: bool, settling: Keywords
 ) -> _Rows:
     """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
 
@@ -664,7 +653,7 @@ def _run_shipped(
     common: Keywords,
     jobs: _Chunk,
     keep: bool,
-    settling: Settling,
+    settling: Keywords,
     driver: int | None = None,
 ) -> _Rows:
     """:func:`_run_chunk` in a worker, on this thread's copy of the shipped controller; in
@@ -755,7 +744,7 @@ class _Plan:
     v0s: np.ndarray
     extras: list[Keywords]
     common: Keywords
-    settling: Settling
+    settling: Keywords
     keep: bool = False  # keep_trajectories
 
     @property
@@ -783,18 +772,16 @@ def _plan(
     _check_keywords(common, "the common keywords")
     q = _vectors(q0s, "q0s", n, names)
     v = np.zeros((1, n)) if v0s is None else _vectors(v0s, "v0s", n, names)
-    lists: dict[str, list[object]] = {}
-    for arg, value in per_run.items():
-        if value is None:
-            continue
-        key = _PER_RUN[arg]
+    given = {_PER_RUN[arg]: arg for arg, value in per_run.items() if value is not None}
+    for key, arg in given.items():
         if key in common or (key in DEPRECATED and field_given(common, key)):
             raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
-        if arg == "seeds" and _is_one_seed(value):
-            continue  # spawned once N is known
-        lists[arg] = _per_run_list(value, arg)
-    if options is not None:
-        lists["options"] = _per_run_list(options, "options")
+    one_seed = _is_one_seed(per_run.get("seeds"))  # spawned N times once N is known
+    lists = {
+        arg: _per_run_list(value, arg)
+        for arg, value in {**per_run, "options": options}.items()
+        if value is not None and not (arg == "seeds" and one_seed)
+    }
     sizes = {"q0s": q.shape[0], "v0s": v.shape[0], **{k: len(x) for k, x in lists.items()}}
     N = _batch_size(sizes)
     if N == 0:
@@ -803,10 +790,19 @@ def _plan(
             f"a batch needs at least one run; {empty} entries (give q0s as (N, {n}) with "
             "N >= 1, or one configuration for a single run)"
         )
-    seeds = per_run.get("seeds")
-    if _is_one_seed(seeds):  # N independent seeds spawned from it
-        lists["seeds"] = list(_spawn_seeds(cast(int, seeds), N))
-    extras = _extras(lists, N, {_PER_RUN[a] for a, val in per_run.items() if val is not None})
+    if one_seed:  # N independent seeds spawned from it
+        lists["seeds"] = list(_spawn_seeds(cast(int, per_run["seeds"]), N))
+    extras: list[Keywords] = [{} for _ in range(N)]
+    for arg, values in lists.items():
+        for i, val in enumerate(values):
+            if arg == "options":
+                extras[i].update(_run_options(val, i, set(given)))
+            elif arg == "plants" and not isinstance(val, Robot):
+                raise ConfigurationError(
+                    f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
+                )
+            else:
+                extras[i][_PER_RUN[arg]] = val
     for i, keywords in enumerate((common, *extras)):
         # Every seed as the integer it stands for, here and in input order: a Generator is
         # drawn from once per run that names it (whichever worker gets a copy of it), and a
@@ -829,58 +825,49 @@ def _plan(
     )
 
 
-def _extras(lists: Mapping[str, list[object]], N: int, given: set[str]) -> list[Keywords]:
-    """Each run's own simulate() keywords, from the per-run lists (all of length N)."""
-    extras: list[Keywords] = [{} for _ in range(N)]
-    for arg, values in lists.items():
-        for i, val in enumerate(values):
-            if arg != "options":
-                if arg == "plants" and not isinstance(val, Robot):
-                    raise ConfigurationError(
-                        f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
-                    )
-                extras[i][_PER_RUN[arg]] = val
-                continue
-            if not isinstance(val, Mapping):
-                raise ConfigurationError(
-                    f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
-                )
-            _check_keywords(val, f"options[{i}]")
-            clash = {k for k in given if k in val or (k in DEPRECATED and field_given(val, k))}
-            if clash:
-                raise ConfigurationError(
-                    f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
-                )
-            old = [key for key in val if key in DEPRECATED]
-            if old:  # they go into the run's groups (_keywords), checked in its own run
-                warn_deprecated(old, stacklevel=4)
-            extras[i].update(val)
-    return extras
+def _run_options(val: object, i: int, given: set[str]) -> Mapping[str, Any]:
+    """``options[i]``, checked: simulate() keywords that no per-run argument (``given``:
+    the keywords they set) sets too; its deprecated keywords warn."""
+    if not isinstance(val, Mapping):
+        raise ConfigurationError(
+            f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
+        )
+    _check_keywords(val, f"options[{i}]")
+    clash = {k for k in given if k in val or (k in DEPRECATED and field_given(val, k))}
+    if clash:
+        raise ConfigurationError(
+            f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
+        )
+    old = [key for key in val if key in DEPRECATED]
+    if old:  # they go into the run's groups (_keywords), checked in its own run
+        warn_deprecated(old, stacklevel=4)
+    return val
 
 
-def _settling(settling: Mapping[str, object] | None) -> Settling:
+#: The keywords of Trajectory.settling_time, with their defaults.
+_SETTLING = inspect.signature(Trajectory.settling_time)
+
+
+def _settling(settling: Mapping[str, object] | None) -> Keywords:
     """The validated settling keywords (default ``{"band": 0.02}``), a copy."""
     if settling is None:
-        return Settling(band=0.02)
+        return {"band": 0.02}
     if not isinstance(settling, Mapping):
         raise ConfigurationError(
             "settling must be a dict of Trajectory.settling_time keywords, got "
             f"{type(settling).__name__}"
         )
-    accepted = set(inspect.signature(Trajectory.settling_time).parameters) - {"self"}
+    accepted = set(_SETTLING.parameters) - {"self"}
     unknown = set(settling) - accepted
     if unknown:
         raise ConfigurationError(
             f"settling has {sorted(unknown)}; Trajectory.settling_time accepts "
             + ", ".join(sorted(accepted))
         )
-    check_settling(
-        settling.get("band", 0.02),
-        settling.get("absolute"),
-        settling.get("reference", "initial"),
-        "settling ",
-    )
-    return cast(Settling, dict(settling))  # keys checked against settling_time's, values above
+    full = _SETTLING.bind_partial(**settling)
+    full.apply_defaults()
+    check_settling(*(full.arguments[k] for k in ("band", "absolute", "reference")), "settling ")
+    return dict(settling)
 
 
 def _simulate_defaults() -> Keywords:
@@ -1227,9 +1214,8 @@ def simulate_many(
     rows: list[_Rows] = []  # the tasks' rows, as they come back
     how = {"backend": kind, "workers": workers, "chunk_size": size}
 
-    def table(why: str | None = None) -> BatchResult:
-        done = rows if why is None else _with_missing(rows, plan, ctrl, why)
-        return _table(ctrl, plan, done, elapsed=time.perf_counter() - t0, **how)
+    def table(why: str = "") -> BatchResult:
+        return _table(ctrl, plan, rows, why, elapsed=time.perf_counter() - t0, **how)
 
     bar = _progress_bar(progress, plan.N, len(chunks))
     t0 = time.perf_counter()
@@ -1276,18 +1262,6 @@ def simulate_many(
     return result
 
 
-def _with_missing(parts: list[_Rows], plan: _Plan, ctrl: Controller, why: str) -> list[_Rows]:
-    """``parts`` and one more task's rows: a ``"missing"`` row (message ``why``) for each of
-    the runs that no part holds."""
-    done = np.zeros(plan.N, dtype=bool)
-    for part in parts:
-        done[part.run] = True
-    values = np.full(ctrl.robot.n + ctrl.robot.m + len(_SCALARS), np.nan)
-    values[-1] = 0.0  # not converged
-    lost: list[_Row] = [(int(i), MISSING, why, values, 0, None) for i in np.flatnonzero(~done)]
-    return [*parts, _pack(lost, plan.keep)] if lost else parts
-
-
 @contextmanager
 def _sigterm_exits() -> Iterator[None]:
     """SIGTERM during the batch raises ``SystemExit(143)`` (128 + SIGTERM) in this thread.
@@ -1316,35 +1290,38 @@ def _sigterm_exits() -> Iterator[None]:
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
-def _table(ctrl: Controller, plan: _Plan, parts: list[_Rows], **how: Any) -> BatchResult:
-    """The batch's table from the tasks' rows (``how``: backend, workers, chunk_size,
-    elapsed)."""
-    robot = ctrl.robot
+def _table(
+    ctrl: Controller, plan: _Plan, parts: list[_Rows], why: str = "", **how: Any
+) -> BatchResult:
+    """The batch's table from the tasks' rows, in input order whatever order they came in;
+    a run that no part holds is ``"missing"``, with the message ``why``, NaN values, nfev 0
+    (``how``: backend, workers, chunk_size, elapsed)."""
+    robot, N = ctrl.robot, plan.N
     n, m = robot.n, robot.m
-    # input order, whatever order the tasks came in (a batch has at least one run)
-    order = np.argsort(np.concatenate([p.run for p in parts]), kind="stable")
-    values = np.concatenate([p.values for p in parts])[order]
-    status = [s for p in parts for s in p.status]
-    message = [s for p in parts for s in p.message]
-    trajs = None
-    if plan.keep:
-        every = [t for p in parts for t in (p.trajectories or (None,) * len(p.run))]
-        trajs = tuple(every[i] for i in order)
-        for t in trajs:  # workers send trajectories without their controller: ctrl is it
-            if t is not None and t.controller is None:
-                t.controller = ctrl
+    values = np.full((N, n + m + len(_SCALARS)), np.nan)
+    values[:, -1] = 0.0  # not converged
+    nfev, status, message = np.zeros(N, dtype=np.int64), [MISSING] * N, [why] * N
+    trajs: list[Trajectory | None] = [None] * N
+    for p in parts:
+        values[p.run], nfev[p.run] = p.values, p.nfev
+        for k, i in enumerate(p.run.tolist()):
+            status[i], message[i] = str(p.status[k]), str(p.message[k])
+            trajs[i] = p.trajectories[k] if p.trajectories else None
+    for t in trajs:  # workers send trajectories without their controller: ctrl is it
+        if t is not None and t.controller is None:
+            t.controller = ctrl
     scalar = {name: values[:, n + m + k].copy() for k, name in enumerate(_SCALARS)}
     scalar["converged"] = scalar["converged"] > 0.5
     return BatchResult(
-        status=tuple(str(status[i]) for i in order),
-        message=tuple(str(message[i]) for i in order),
+        status=tuple(status),
+        message=tuple(message),
         q0=plan.q0s,
         v0=plan.v0s,
         final_error=values[:, :n].copy(),
         peak_torque=values[:, n : n + m].copy(),
-        nfev=np.concatenate([p.nfev for p in parts])[order],
+        nfev=nfev,
         **scalar,
-        trajectories=trajs,
+        trajectories=tuple(trajs) if plan.keep else None,
         coordinate_names=tuple(robot.coordinate_names),
         actuated_names=tuple(getattr(robot, "actuated_joints", ())),
         robot_name=str(getattr(robot, "name", "")),
