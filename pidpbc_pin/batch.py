@@ -277,14 +277,11 @@ class BatchResult(Result):
         if isinstance(key, (int, np.integer)):
             return self._row(int(self._indices([int(key)])[0]))
         idx = self._indices(key)
+        rows = {name: getattr(self, name) for name in ("status", "message", "trajectories")}
         return replace(
             self,
-            status=tuple(self.status[i] for i in idx),
-            message=tuple(self.message[i] for i in idx),
+            **{name: None if r is None else tuple(r[i] for i in idx) for name, r in rows.items()},
             **{name: getattr(self, name)[idx] for name in self._COLUMNS},
-            trajectories=None
-            if self.trajectories is None
-            else tuple(self.trajectories[i] for i in idx),
         )
 
     def _indices(self, key: object) -> np.ndarray:
@@ -491,13 +488,8 @@ class BatchResult(Result):
 
 def _ranges(indices: np.ndarray, shown: int = 4) -> str:
     """``"3-7, 12, 20-24, ..."``: sorted indices as ranges, the first ``shown`` of them."""
-    spans: list[list[int]] = []
-    for i in map(int, indices):
-        if spans and i == spans[-1][1] + 1:
-            spans[-1][1] = i
-        else:
-            spans.append([i, i])
-    text = [f"{a}" if a == b else f"{a}-{b}" for a, b in spans[:shown]]
+    spans = np.split(indices, np.flatnonzero(np.diff(indices) != 1) + 1)  # runs of +1 steps
+    text = [f"{s[0]}" if s.size == 1 else f"{s[0]}-{s[-1]}" for s in spans[:shown]]
     return ", ".join(text) + (", ..." if len(spans) > shown else "")
 
 
@@ -519,20 +511,6 @@ class _Rows(NamedTuple):
 
 
 _SCALARS = ("error_norm", "settling_time", "t_end", "wall_time", "cpu_time", "converged")
-#: One run's row: (index, status, message, values, nfev, trajectory or None).
-_Row: TypeAlias = "tuple[int, str, str, np.ndarray, int, Trajectory | None]"
-
-
-def _pack(rows: Sequence[_Row], keep: bool) -> _Rows:
-    run, status, message, values, nfev, trajectories = zip(*rows, strict=True)
-    return _Rows(
-        np.array(run, dtype=np.int64),
-        status,
-        message,
-        np.array(values, dtype=float),
-        np.array(nfev, dtype=np.int64),
-        trajectories if keep else None,
-    )
 
 
 #: One task: runs [(index, q0, v0, per-run keywords)] done one after the other by a worker.
@@ -559,7 +537,7 @@ def _run_chunk(
     ``ctrl`` (the caller has it), so that no copy of the robot travels back.
     """
     n, m = ctrl.robot.n, ctrl.robot.m
-    rows: list[_Row] = []
+    rows: list[tuple[int, str, str, np.ndarray, int, Trajectory | None]] = []
     for index, q0, v0, extra in jobs:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         try:
@@ -574,7 +552,15 @@ def _run_chunk(
             traj.controller = None  # the caller has it: no copy of the robot travels back
         row = np.array([*values, wall, cpu, float(converged)])
         rows.append((index, status, message, row, nfev, traj if keep else None))
-    return _pack(rows, keep)
+    run, statuses, messages, buffer, nfevs, trajectories = zip(*rows, strict=True)
+    return _Rows(
+        np.array(run, dtype=np.int64),
+        statuses,
+        messages,
+        np.array(buffer, dtype=float),
+        np.array(nfevs, dtype=np.int64),
+        trajectories if keep else None,
+    )
 
 
 # ---------------------------------------------------------------------------- shipping
@@ -866,7 +852,8 @@ def _settling(settling: Mapping[str, object] | None) -> Keywords:
         )
     full = _SETTLING.bind_partial(**settling)
     full.apply_defaults()
-    check_settling(*(full.arguments[k] for k in ("band", "absolute", "reference")), "settling ")
+    kw = full.arguments
+    check_settling(kw["band"], kw["absolute"], kw["reference"], "settling ")
     return dict(settling)
 
 
@@ -1032,11 +1019,8 @@ def _dask_client(backend: object) -> Client:
 
 def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | None, int]:
     """(kind, client or None, workers) for ``backend`` and ``n_jobs``."""
-    if isinstance(backend, str):
-        dask = backend == "dask"
-    else:  # a Client of dask.distributed (the package is imported only when it is one)
-        dask = backend is not None and type(backend).__module__.startswith("distributed")
-    if dask:
+    # a Client of dask.distributed: the package is imported only when it is one
+    if backend == "dask" or type(backend).__module__.startswith("distributed"):
         client = _dask_client(backend)
         return "dask", client, max(1, sum(client.nthreads().values()))
     if backend not in (None, "joblib"):

@@ -123,10 +123,11 @@ def _floor_inertial(
     return dm, di
 
 
-def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tuple[str, str, str]]:
+def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tuple[str, str]]:
     """Meshes resolved inside the robot's folders (:func:`pidpbc_pin._meshes.resolve_mesh`:
     the URDF's folder and ``package_dirs``, at most ``robot.max_mesh_bytes``) get their
-    absolute path; the others are left out, as (link, file name, why)."""
+    absolute path; the others are left out, as (link, file name), with a
+    :class:`~pidpbc_pin.errors.MeshWarning` (to the caller of :class:`MujocoPlant`)."""
     dropped = []
     dirs = tuple(robot.package_dirs)
     for link in root.iter("link"):
@@ -142,13 +143,19 @@ def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tu
                     continue
                 why = f"refused: {refused}" if refused else _UNREAD
                 link.remove(elem)
-                dropped.append((link.get("name", "?"), fname, why))
+                dropped.append((link.get("name", "?"), fname))
+                warnings.warn(
+                    f"link {dropped[-1][0]!r}: mesh {fname!r} {why}; its geometry is left out of "
+                    "the MuJoCo model (the dynamics do not depend on it)",
+                    MeshWarning,
+                    stacklevel=4,
+                )
     return dropped
 
 
 def _prepare_urdf(
     robot: Robot, min_mass: float, min_inertia: float, limits: bool
-) -> tuple[str, list[tuple[str, float, float]], list[tuple[str, str, str]]]:
+) -> tuple[str, list[tuple[str, float, float]], list[tuple[str, str]]]:
     """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
     (and without joint ranges unless ``limits``); the links whose inertial was raised, as
     (link, added mass, added moment), and the meshes left out, as (link, file name, why)."""
@@ -238,15 +245,7 @@ class MujocoPlant:
         min_inertia = validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
         self.robot = robot
         xml, adjusted, dropped = _prepare_urdf(robot, min_mass, min_inertia, joint_limits)
-        for link, fname, why in dropped:
-            warnings.warn(
-                f"link {link!r}: mesh {fname!r} {why}; its geometry is left out of the MuJoCo "
-                "model (the dynamics do not depend on it)",
-                MeshWarning,
-                stacklevel=2,
-            )
-        self.adjusted_links = tuple(adjusted)
-        self.dropped_meshes = tuple((link, fname) for link, fname, _ in dropped)
+        self.adjusted_links, self.dropped_meshes = tuple(adjusted), tuple(dropped)
         try:
             self.model = m = mujoco.MjModel.from_xml_string(xml)
         except ValueError as exc:
@@ -453,8 +452,7 @@ class _MujocoRun:
         if self.d_fun is not None:
             extra = np.asarray(self.d_fun(ta + 0.5 * length), dtype=float)
             d.qfrc_applied[plant.actuated_dof] = self.applied + extra
-        if length != self.h:
-            plant.model.opt.timestep = length
+        plant.model.opt.timestep = length
         plant.mj.mj_step(plant.model, d)
         plant.model.opt.timestep = self.h
         self.i += 1
@@ -505,13 +503,11 @@ class _MujocoRun:
     def check(self, t: float, x: FloatArray) -> None:
         """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
         the engine's ticker, at the ticks where the law is evaluated)."""
-        loop, n = self.loop, self.loop.n
-        xs = x[: 2 * n]
-        bound = loop.opts.max_state_norm
+        xs, bound = x[: 2 * self.loop.n], self.loop.opts.max_state_norm
         if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
             if not np.all(np.isfinite(xs)):
                 raise NonFinite(t, x.copy(), "the MuJoCo state")
-            if float(np.max(np.abs(xs))) >= bound:
+            if self.loop.norm_event(t, x) <= 0.0:
                 raise NonFinite(t, x.copy(), "", "diverged")
 
     def record(self, t: float, x: FloatArray, d: mujoco.MjData | None = None) -> None:
