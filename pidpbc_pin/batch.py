@@ -277,12 +277,11 @@ class BatchResult(Result):
         if isinstance(key, (int, np.integer)):
             return self._row(int(self._indices([int(key)])[0]))
         idx = self._indices(key)
-        rows = {name: getattr(self, name) for name in ("status", "message", "trajectories")}
-        return replace(
-            self,
-            **{name: None if r is None else tuple(r[i] for i in idx) for name, r in rows.items()},
-            **{name: getattr(self, name)[idx] for name in self._COLUMNS},
-        )
+        picked: dict[str, Any] = {name: getattr(self, name)[idx] for name in self._COLUMNS}
+        for name in ("status", "message", "trajectories"):  # tuples (or None)
+            rows = getattr(self, name)
+            picked[name] = None if rows is None else tuple(rows[i] for i in idx)
+        return replace(self, **picked)
 
     def _indices(self, key: object) -> np.ndarray:
         if isinstance(key, slice):
