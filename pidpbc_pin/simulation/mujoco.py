@@ -457,11 +457,19 @@ class _MujocoRun:
         plant.model.opt.timestep = self.h
         self.i += 1
 
-    def read(self, d: mujoco.MjData, x: FloatArray) -> None:
-        """The MuJoCo state of ``d`` into x[:2n] (paper's order)."""
-        plant, n = self.plant, self.loop.n
-        x[:n] = d.qpos[plant.qpos_index]
-        x[n : 2 * n] = d.qvel[plant.dof_index]
+    def read(self, d: mujoco.MjData, t: float, x: FloatArray) -> None:
+        """The MuJoCo state of ``d`` at t [s] into x[:2n] (paper's order), checked for NaN
+        and divergence (the controller's stop margin is checked by the engine's ticker, at
+        the ticks where the law is evaluated)."""
+        plant, n, bound = self.plant, self.loop.n, self.loop.opts.max_state_norm
+        xs = x[: 2 * n]
+        xs[:n] = d.qpos[plant.qpos_index]
+        xs[n:] = d.qvel[plant.dof_index]
+        if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
+            if not np.all(np.isfinite(xs)):
+                raise NonFinite(t, x.copy(), "the MuJoCo state")
+            if self.loop.norm_event(t, x) <= 0.0:
+                raise NonFinite(t, x.copy(), "", "diverged")
 
     def integrate(
         self, t0: float, x: FloatArray, t1: float, t_out: FloatArray
@@ -481,8 +489,7 @@ class _MujocoRun:
                 self.sample(d, ta, times[k], x.copy())
                 k += 1
             self.steps(d, ta, length)
-        self.read(d, x)
-        self.check(t1, x)
+        self.read(d, t1, x)
         if self.report is not None:
             self.report(t1)
         return None, x
@@ -496,19 +503,8 @@ class _MujocoRun:
             plant.mj.mj_copyData(d_ts, plant.model, d)
             self.steps(d_ts, ta, ts - ta)
             d = d_ts
-        self.read(d, x)
-        self.check(ts, x)
+        self.read(d, ts, x)
         self.record(ts, x, d)
-
-    def check(self, t: float, x: FloatArray) -> None:
-        """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
-        the engine's ticker, at the ticks where the law is evaluated)."""
-        xs, bound = x[: 2 * self.loop.n], self.loop.opts.max_state_norm
-        if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
-            if not np.all(np.isfinite(xs)):
-                raise NonFinite(t, x.copy(), "the MuJoCo state")
-            if self.loop.norm_event(t, x) <= 0.0:
-                raise NonFinite(t, x.copy(), "", "diverged")
 
     def record(self, t: float, x: FloatArray, d: mujoco.MjData | None = None) -> None:
         """Keep the sample (t, x), with MuJoCo's qacc (of ``d``, default the run's data)
