@@ -1288,11 +1288,10 @@ def _table(
     for p in parts:
         values[p.run], nfev[p.run] = p.values, p.nfev
         for k, i in enumerate(p.run.tolist()):
-            status[i], message[i] = str(p.status[k]), str(p.message[k])
-            trajs[i] = p.trajectories[k] if p.trajectories else None
-    for t in trajs:  # workers send trajectories without their controller: ctrl is it
-        if t is not None and t.controller is None:
-            t.controller = ctrl
+            status[i], message[i] = p.status[k], p.message[k]
+            trajs[i] = t = p.trajectories[k] if p.trajectories else None
+            if t is not None and t.controller is None:  # workers send it without: ctrl is it
+                t.controller = ctrl
     scalar = {name: values[:, n + m + k].copy() for k, name in enumerate(_SCALARS)}
     scalar["converged"] = scalar["converged"] > 0.5
     return BatchResult(

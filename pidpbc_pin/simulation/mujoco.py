@@ -258,10 +258,8 @@ class MujocoPlant:
         m.opt.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator.upper())
         m.opt.gravity[:] = np.asarray(robot.gravity, dtype=float)
         off = mujoco.mjtDisableBit
-        flags = int(off.mjDSBL_CONTACT) | int(off.mjDSBL_AUTORESET)
-        if not joint_limits:
-            flags |= int(off.mjDSBL_LIMIT)
-        m.opt.disableflags |= flags
+        m.opt.disableflags |= int(off.mjDSBL_CONTACT) | int(off.mjDSBL_AUTORESET)
+        m.opt.disableflags |= 0 if joint_limits else int(off.mjDSBL_LIMIT)
         for name, spring in getattr(robot, "springs", {}).items():
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             m.jnt_stiffness[jid] = spring.stiffness
