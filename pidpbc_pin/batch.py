@@ -32,6 +32,7 @@ not the model, Monte-Carlo over noise seeds, gain sweeps) is many independent ca
 
 from __future__ import annotations
 
+import functools
 import inspect
 import logging
 import math
@@ -43,15 +44,14 @@ import threading
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
-from contextlib import contextmanager, suppress
+from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
+from contextlib import closing, contextmanager, suppress
 from dataclasses import dataclass, replace
 from typing import (
     TYPE_CHECKING,
     Any,
     NamedTuple,
     TypeAlias,
-    TypedDict,
     Union,
     cast,
     overload,
@@ -115,16 +115,6 @@ Keywords: TypeAlias = "dict[str, Any]"
 Backend: TypeAlias = Union[str, Client, None]  # noqa: UP007 - on 3.10 `|` refuses a lazy_type
 #: What ``Physics(disturbance=)`` of ``simulate`` accepts: a constant (m,) or a function of t [s].
 Disturbance: TypeAlias = "ArrayLike | Callable[[float], ArrayLike] | None"
-
-
-class Settling(TypedDict, total=False):
-    """Keywords of :meth:`Trajectory.settling_time <pidpbc_pin.Trajectory.settling_time>`
-    for the settling-time column of a batch (``simulate_many(..., settling=)``)."""
-
-    band: float
-    coordinates: Iterable[str | int] | str | int | None
-    absolute: float | Sequence[float] | None
-    reference: str
 
 
 # Per-run arguments of simulate_many -> the simulate() keyword each one feeds.
@@ -287,15 +277,11 @@ class BatchResult(Result):
         if isinstance(key, (int, np.integer)):
             return self._row(int(self._indices([int(key)])[0]))
         idx = self._indices(key)
-        return replace(
-            self,
-            status=tuple(self.status[i] for i in idx),
-            message=tuple(self.message[i] for i in idx),
-            **{name: getattr(self, name)[idx] for name in self._COLUMNS},
-            trajectories=None
-            if self.trajectories is None
-            else tuple(self.trajectories[i] for i in idx),
-        )
+        picked: dict[str, Any] = {name: getattr(self, name)[idx] for name in self._COLUMNS}
+        for name in ("status", "message", "trajectories"):  # tuples (or None)
+            rows = getattr(self, name)
+            picked[name] = None if rows is None else tuple(rows[i] for i in idx)
+        return replace(self, **picked)
 
     def _indices(self, key: object) -> np.ndarray:
         if isinstance(key, slice):
@@ -501,13 +487,8 @@ class BatchResult(Result):
 
 def _ranges(indices: np.ndarray, shown: int = 4) -> str:
     """``"3-7, 12, 20-24, ..."``: sorted indices as ranges, the first ``shown`` of them."""
-    spans: list[list[int]] = []
-    for i in map(int, indices):
-        if spans and i == spans[-1][1] + 1:
-            spans[-1][1] = i
-        else:
-            spans.append([i, i])
-    text = [f"{a}" if a == b else f"{a}-{b}" for a, b in spans[:shown]]
+    spans = np.split(indices, np.flatnonzero(np.diff(indices) != 1) + 1)  # runs of +1 steps
+    text = [f"{s[0]}" if s.size == 1 else f"{s[0]}-{s[-1]}" for s in spans[:shown]]
     return ", ".join(text) + (", ..." if len(spans) > shown else "")
 
 
@@ -529,27 +510,13 @@ class _Rows(NamedTuple):
 
 
 _SCALARS = ("error_norm", "settling_time", "t_end", "wall_time", "cpu_time", "converged")
-#: One run's row: (index, status, message, values, nfev, trajectory or None).
-_Row: TypeAlias = "tuple[int, str, str, np.ndarray, int, Trajectory | None]"
-
-
-def _pack(rows: Sequence[_Row], keep: bool) -> _Rows:
-    run, status, message, values, nfev, trajectories = zip(*rows, strict=True)
-    return _Rows(
-        np.array(run, dtype=np.int64),
-        status,
-        message,
-        np.array(values, dtype=float),
-        np.array(nfev, dtype=np.int64),
-        trajectories if keep else None,
-    )
 
 
 #: One task: runs [(index, q0, v0, per-run keywords)] done one after the other by a worker.
 _Chunk: TypeAlias = "list[tuple[int, np.ndarray, np.ndarray, Keywords]]"
 
 
-def _summary(traj: Trajectory, settling: Settling) -> list[float]:
+def _summary(traj: Trajectory, settling: Keywords) -> list[float]:
     """final_error, peak_torque, error_norm, settling_time, t_end of a run (NaN for a torque
     column without a finite sample)."""
     err = np.asarray(traj.final_error(), dtype=float)
@@ -561,7 +528,7 @@ def _summary(traj: Trajectory, settling: Settling) -> list[float]:
 
 
 def _run_chunk(
-    ctrl: Controller, common: Keywords, jobs: _Chunk, keep: bool, settling: Settling
+    ctrl: Controller, common: Keywords, jobs: _Chunk, keep: bool, settling: Keywords
 ) -> _Rows:
     """Run ``jobs`` [(index, q0, v0, per-run keywords)] one after the other; one row each.
 
@@ -569,7 +536,7 @@ def _run_chunk(
     ``ctrl`` (the caller has it), so that no copy of the robot travels back.
     """
     n, m = ctrl.robot.n, ctrl.robot.m
-    rows: list[_Row] = []
+    rows: list[tuple[int, str, str, np.ndarray, int, Trajectory | None]] = []
     for index, q0, v0, extra in jobs:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         try:
@@ -584,7 +551,15 @@ def _run_chunk(
             traj.controller = None  # the caller has it: no copy of the robot travels back
         row = np.array([*values, wall, cpu, float(converged)])
         rows.append((index, status, message, row, nfev, traj if keep else None))
-    return _pack(rows, keep)
+    run, statuses, messages, buffer, nfevs, trajectories = zip(*rows, strict=True)
+    return _Rows(
+        np.array(run, dtype=np.int64),
+        statuses,
+        messages,
+        np.array(buffer, dtype=float),
+        np.array(nfevs, dtype=np.int64),
+        trajectories if keep else None,
+    )
 
 
 # ---------------------------------------------------------------------------- shipping
@@ -663,7 +638,7 @@ def _run_shipped(
     common: Keywords,
     jobs: _Chunk,
     keep: bool,
-    settling: Settling,
+    settling: Keywords,
     driver: int | None = None,
 ) -> _Rows:
     """:func:`_run_chunk` in a worker, on this thread's copy of the shipped controller; in
@@ -754,7 +729,8 @@ class _Plan:
     v0s: np.ndarray
     extras: list[Keywords]
     common: Keywords
-    settling: Settling
+    settling: Keywords
+    keep: bool = False  # keep_trajectories
 
     @property
     def N(self) -> int:
@@ -781,18 +757,16 @@ def _plan(
     _check_keywords(common, "the common keywords")
     q = _vectors(q0s, "q0s", n, names)
     v = np.zeros((1, n)) if v0s is None else _vectors(v0s, "v0s", n, names)
-    lists: dict[str, list[object]] = {}
-    for arg, value in per_run.items():
-        if value is None:
-            continue
-        key = _PER_RUN[arg]
+    given = {_PER_RUN[arg]: arg for arg, value in per_run.items() if value is not None}
+    for key, arg in given.items():
         if key in common or (key in DEPRECATED and field_given(common, key)):
             raise ConfigurationError(f"{key!r} is given both as {arg}= and as a common keyword")
-        if arg == "seeds" and _is_one_seed(value):
-            continue  # spawned once N is known
-        lists[arg] = _per_run_list(value, arg)
-    if options is not None:
-        lists["options"] = _per_run_list(options, "options")
+    one_seed = _is_one_seed(per_run.get("seeds"))  # spawned N times once N is known
+    lists = {
+        arg: _per_run_list(value, arg)
+        for arg, value in {**per_run, "options": options}.items()
+        if value is not None and not (arg == "seeds" and one_seed)
+    }
     sizes = {"q0s": q.shape[0], "v0s": v.shape[0], **{k: len(x) for k, x in lists.items()}}
     N = _batch_size(sizes)
     if N == 0:
@@ -801,10 +775,19 @@ def _plan(
             f"a batch needs at least one run; {empty} entries (give q0s as (N, {n}) with "
             "N >= 1, or one configuration for a single run)"
         )
-    seeds = per_run.get("seeds")
-    if _is_one_seed(seeds):  # N independent seeds spawned from it
-        lists["seeds"] = list(_spawn_seeds(cast(int, seeds), N))
-    extras = _extras(lists, N, {_PER_RUN[a] for a, val in per_run.items() if val is not None})
+    if one_seed:  # N independent seeds spawned from it
+        lists["seeds"] = list(_spawn_seeds(cast(int, per_run["seeds"]), N))
+    extras: list[Keywords] = [{} for _ in range(N)]
+    for arg, values in lists.items():
+        for i, val in enumerate(values):
+            if arg == "options":
+                extras[i].update(_run_options(val, i, set(given)))
+            elif arg == "plants" and not isinstance(val, Robot):
+                raise ConfigurationError(
+                    f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
+                )
+            else:
+                extras[i][_PER_RUN[arg]] = val
     for i, keywords in enumerate((common, *extras)):
         # Every seed as the integer it stands for, here and in input order: a Generator is
         # drawn from once per run that names it (whichever worker gets a copy of it), and a
@@ -827,58 +810,50 @@ def _plan(
     )
 
 
-def _extras(lists: Mapping[str, list[object]], N: int, given: set[str]) -> list[Keywords]:
-    """Each run's own simulate() keywords, from the per-run lists (all of length N)."""
-    extras: list[Keywords] = [{} for _ in range(N)]
-    for arg, values in lists.items():
-        for i, val in enumerate(values):
-            if arg != "options":
-                if arg == "plants" and not isinstance(val, Robot):
-                    raise ConfigurationError(
-                        f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
-                    )
-                extras[i][_PER_RUN[arg]] = val
-                continue
-            if not isinstance(val, Mapping):
-                raise ConfigurationError(
-                    f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
-                )
-            _check_keywords(val, f"options[{i}]")
-            clash = {k for k in given if k in val or (k in DEPRECATED and field_given(val, k))}
-            if clash:
-                raise ConfigurationError(
-                    f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
-                )
-            old = [key for key in val if key in DEPRECATED]
-            if old:  # they go into the run's groups (_keywords), checked in its own run
-                warn_deprecated(old, stacklevel=4)
-            extras[i].update(val)
-    return extras
+def _run_options(val: object, i: int, given: set[str]) -> Mapping[str, Any]:
+    """``options[i]``, checked: simulate() keywords that no per-run argument (``given``:
+    the keywords they set) sets too; its deprecated keywords warn."""
+    if not isinstance(val, Mapping):
+        raise ConfigurationError(
+            f"options[{i}] must be a dict of simulate() keywords, got {type(val).__name__}"
+        )
+    _check_keywords(val, f"options[{i}]")
+    clash = {k for k in given if k in val or (k in DEPRECATED and field_given(val, k))}
+    if clash:
+        raise ConfigurationError(
+            f"options[{i}] sets {sorted(clash)}, also given by a per-run argument"
+        )
+    old = [key for key in val if key in DEPRECATED]
+    if old:  # they go into the run's groups (_keywords), checked in its own run
+        warn_deprecated(old, stacklevel=4)
+    return val
 
 
-def _settling(settling: Mapping[str, object] | None) -> Settling:
+#: The keywords of Trajectory.settling_time, with their defaults.
+_SETTLING = inspect.signature(Trajectory.settling_time)
+
+
+def _settling(settling: Mapping[str, object] | None) -> Keywords:
     """The validated settling keywords (default ``{"band": 0.02}``), a copy."""
     if settling is None:
-        return Settling(band=0.02)
+        return {"band": 0.02}
     if not isinstance(settling, Mapping):
         raise ConfigurationError(
             "settling must be a dict of Trajectory.settling_time keywords, got "
             f"{type(settling).__name__}"
         )
-    accepted = set(inspect.signature(Trajectory.settling_time).parameters) - {"self"}
+    accepted = set(_SETTLING.parameters) - {"self"}
     unknown = set(settling) - accepted
     if unknown:
         raise ConfigurationError(
             f"settling has {sorted(unknown)}; Trajectory.settling_time accepts "
             + ", ".join(sorted(accepted))
         )
-    check_settling(
-        settling.get("band", 0.02),
-        settling.get("absolute"),
-        settling.get("reference", "initial"),
-        "settling ",
-    )
-    return cast(Settling, dict(settling))  # keys checked against settling_time's, values above
+    full = _SETTLING.bind_partial(**settling)
+    full.apply_defaults()
+    kw = full.arguments
+    check_settling(kw["band"], kw["absolute"], kw["reference"], "settling ")
+    return dict(settling)
 
 
 def _simulate_defaults() -> Keywords:
@@ -948,35 +923,22 @@ def _progress_bar(show: bool | None, total: int, tasks: int) -> _progress.Bar | 
     return _progress.make_bar("simulate_many", total, "run")
 
 
-def _collect(results: Iterable[_Rows], out: list[_Rows], bar: _progress.Bar | None) -> None:
-    """Append the tasks' results to ``out`` as they come (any order), counted on the progress
-    bar: whatever stops the batch, ``out`` holds every task that came back before."""
-    for rows in results:
-        out.append(rows)
-        if bar is not None:
-            bar.update(len(rows.run))
+#: Where the tasks' rows come from, as they come back (any order).
+_Source: TypeAlias = "Generator[_Rows, None, None]"
 
 
-def _run_joblib(
-    shipped: _Shipped,
-    plan: _Plan,
-    chunks: list[_Chunk],
-    keep: bool,
-    out: list[_Rows],
-    bar: _progress.Bar | None,
-    workers: int,
-) -> None:
+def _joblib_rows(shipped: _Shipped, plan: _Plan, chunks: list[_Chunk], workers: int) -> _Source:
+    """The tasks' rows from joblib's local worker processes, as they come (any order)."""
     from joblib import Parallel, delayed
 
     # Every task carries the controller's pickle (bytes, a few tens of kB); a worker process
     # unpickles it on its first task only and reuses that copy for the others.
     parallel = Parallel(n_jobs=workers, return_as="generator_unordered")
-    me = os.getpid()
-    run = delayed(_run_shipped)
-    tasks = (run(shipped, plan.common, c, keep, plan.settling, me) for c in chunks)
-    results = parallel(tasks)
+    me, run = os.getpid(), delayed(_run_shipped)
+    results = parallel(run(shipped, plan.common, c, plan.keep, plan.settling, me) for c in chunks)
     try:
-        _collect(results, out, bar)
+        for rows in results:  # noqa: UP028 - `yield from` would close it outside the filter
+            yield rows
     finally:
         # Stopped between two results (Ctrl-C, SIGTERM): closing the generator makes joblib
         # kill its worker processes now rather than whenever the generator is collected.
@@ -990,15 +952,9 @@ def _run_joblib(
 _RESHIPMENTS = 3
 
 
-def _run_dask(
-    shipped: _Shipped,
-    plan: _Plan,
-    chunks: list[_Chunk],
-    keep: bool,
-    out: list[_Rows],
-    bar: _progress.Bar | None,
-    client: Client,
-) -> None:
+def _dask_rows(shipped: _Shipped, plan: _Plan, chunks: list[_Chunk], client: Client) -> _Source:
+    """The tasks' rows from a Dask cluster, as they come (any order); closed early, the
+    tasks still pending are cancelled."""
     from dask.distributed import CancelledError, as_completed
 
     # The controller's pickle goes to every worker once, not with every task; each worker
@@ -1009,9 +965,8 @@ def _run_dask(
         return client.scatter(shipped, broadcast=True, hash=False)
 
     def submit(remote: Any, chunk: _Chunk) -> Any:
-        return client.submit(
-            _run_shipped, remote, plan.common, chunk, keep, plan.settling, pure=False
-        )
+        args = (remote, plan.common, chunk, plan.keep, plan.settling)
+        return client.submit(_run_shipped, *args, pure=False)
 
     remote, shipment = ship(), 0  # the current copy, and how many were sent before it
     pending = {submit(remote, c): (k, shipment) for k, c in enumerate(chunks)}
@@ -1032,7 +987,7 @@ def _run_dask(
                 pending[again] = (k, shipment)
                 done.add(again)
                 continue
-            _collect((rows,), out, bar)
+            yield rows
     finally:
         client.cancel([*pending, remote])
 
@@ -1063,11 +1018,8 @@ def _dask_client(backend: object) -> Client:
 
 def _backend(backend: object, n_jobs: object, N: int) -> tuple[str, Client | None, int]:
     """(kind, client or None, workers) for ``backend`` and ``n_jobs``."""
-    if isinstance(backend, str):
-        dask = backend == "dask"
-    else:  # a Client of dask.distributed (the package is imported only when it is one)
-        dask = backend is not None and type(backend).__module__.startswith("distributed")
-    if dask:
+    # a Client of dask.distributed: the package is imported only when it is one
+    if backend == "dask" or type(backend).__module__.startswith("distributed"):
         client = _dask_client(backend)
         return "dask", client, max(1, sum(client.nthreads().values()))
     if backend not in (None, "joblib"):
@@ -1088,13 +1040,10 @@ def _chunk_size(chunk_size: object, N: int, workers: int) -> int:
     """Runs per task: ``chunk_size``, or N / (4 x workers) rounded up, within [1, 64]."""
     if chunk_size is None:
         return min(_MAX_CHUNK, max(1, math.ceil(N / (_TASKS_PER_WORKER * workers))))
-    if (
-        isinstance(chunk_size, (int, np.integer))
-        and not isinstance(chunk_size, bool)
-        and chunk_size >= 1
-    ):
-        return int(chunk_size)
-    raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    size = validation.integer("chunk_size", chunk_size)
+    if size < 1:
+        raise ConfigurationError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    return size
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -1244,25 +1193,32 @@ def simulate_many(
     jobs = [(i, plan.q0s[i], plan.v0s[i], plan.extras[i]) for i in range(plan.N)]
     chunks = [jobs[k : k + size] for k in range(0, plan.N, size)]
     shipped = None if kind == "serial" else _ship(ctrl)  # pickled once, before any run
-    keep = bool(keep_trajectories)
+    plan.keep = bool(keep_trajectories)
     rows: list[_Rows] = []  # the tasks' rows, as they come back
+    how = {"backend": kind, "workers": workers, "chunk_size": size}
 
-    def table(why: str | None = None) -> BatchResult:
-        done = rows if why is None else _with_missing(rows, plan.N, ctrl, keep, why)
-        elapsed = time.perf_counter() - t0
-        return _table(ctrl, plan, done, keep, kind, workers, size, elapsed)
+    def table(why: str = "") -> BatchResult:
+        return _table(ctrl, plan, rows, why, elapsed=time.perf_counter() - t0, **how)
 
     bar = _progress_bar(progress, plan.N, len(chunks))
     t0 = time.perf_counter()
     try:
         with _sigterm_exits():
             if shipped is None:  # one run a call, so that Ctrl-C keeps every run done before
-                done = (_run_chunk(ctrl, plan.common, [job], keep, plan.settling) for job in jobs)
-                _collect(done, rows, bar)
+                run = functools.partial(_run_chunk, ctrl, plan.common)
+                results: _Source = (run([job], plan.keep, plan.settling) for job in jobs)
             elif client is None:
-                _run_joblib(shipped, plan, chunks, keep, rows, bar, workers)
+                results = _joblib_rows(shipped, plan, chunks, workers)
             else:
-                _run_dask(shipped, plan, chunks, keep, rows, bar, client)
+                results = _dask_rows(shipped, plan, chunks, client)
+            # whatever stops the batch, `rows` holds every task that came back before; a
+            # stop between two results closes the source (joblib kills its workers now,
+            # Dask's pending tasks are cancelled)
+            with closing(results):
+                for part in results:
+                    rows.append(part)
+                    if bar is not None:
+                        bar.update(len(part.run))
     except KeyboardInterrupt as exc:
         why = "the batch was interrupted (KeyboardInterrupt) before this run came back"
         raise BatchInterrupted(table(why)) from exc
@@ -1287,20 +1243,6 @@ def simulate_many(
         result.counts(),
     )
     return result
-
-
-def _with_missing(
-    parts: list[_Rows], N: int, ctrl: Controller, keep: bool, why: str
-) -> list[_Rows]:
-    """``parts`` and one more task's rows: a ``"missing"`` row (message ``why``) for each of
-    the N runs that no part holds."""
-    done = np.zeros(N, dtype=bool)
-    for part in parts:
-        done[part.run] = True
-    values = np.full(ctrl.robot.n + ctrl.robot.m + len(_SCALARS), np.nan)
-    values[-1] = 0.0  # not converged
-    lost: list[_Row] = [(int(i), MISSING, why, values, 0, None) for i in np.flatnonzero(~done)]
-    return [*parts, _pack(lost, keep)] if lost else parts
 
 
 @contextmanager
@@ -1332,46 +1274,38 @@ def _sigterm_exits() -> Iterator[None]:
 
 
 def _table(
-    ctrl: Controller,
-    plan: _Plan,
-    parts: list[_Rows],
-    keep: bool,
-    kind: str,
-    workers: int,
-    size: int,
-    elapsed: float,
+    ctrl: Controller, plan: _Plan, parts: list[_Rows], why: str = "", **how: Any
 ) -> BatchResult:
-    robot = ctrl.robot
+    """The batch's table from the tasks' rows, in input order whatever order they came in;
+    a run that no part holds is ``"missing"``, with the message ``why``, NaN values, nfev 0
+    (``how``: backend, workers, chunk_size, elapsed)."""
+    robot, N = ctrl.robot, plan.N
     n, m = robot.n, robot.m
-    # input order, whatever order the tasks came in (a batch has at least one run)
-    order = np.argsort(np.concatenate([p.run for p in parts]), kind="stable")
-    values = np.concatenate([p.values for p in parts])[order]
-    status = [s for p in parts for s in p.status]
-    message = [s for p in parts for s in p.message]
-    trajs = None
-    if keep:
-        every = [t for p in parts for t in (p.trajectories or (None,) * len(p.run))]
-        trajs = tuple(every[i] for i in order)
-        for t in trajs:  # workers send trajectories without their controller: ctrl is it
-            if t is not None and t.controller is None:
+    values = np.full((N, n + m + len(_SCALARS)), np.nan)
+    values[:, -1] = 0.0  # not converged
+    nfev, status, message = np.zeros(N, dtype=np.int64), [MISSING] * N, [why] * N
+    trajs: list[Trajectory | None] = [None] * N
+    for p in parts:
+        values[p.run], nfev[p.run] = p.values, p.nfev
+        for k, i in enumerate(p.run.tolist()):
+            status[i], message[i] = p.status[k], p.message[k]
+            trajs[i] = t = p.trajectories[k] if p.trajectories else None
+            if t is not None and t.controller is None:  # workers send it without: ctrl is it
                 t.controller = ctrl
     scalar = {name: values[:, n + m + k].copy() for k, name in enumerate(_SCALARS)}
     scalar["converged"] = scalar["converged"] > 0.5
     return BatchResult(
-        status=tuple(str(status[i]) for i in order),
-        message=tuple(str(message[i]) for i in order),
+        status=tuple(status),
+        message=tuple(message),
         q0=plan.q0s,
         v0=plan.v0s,
         final_error=values[:, :n].copy(),
         peak_torque=values[:, n : n + m].copy(),
-        nfev=np.concatenate([p.nfev for p in parts])[order],
+        nfev=nfev,
         **scalar,
-        trajectories=trajs,
+        trajectories=tuple(trajs) if plan.keep else None,
         coordinate_names=tuple(robot.coordinate_names),
         actuated_names=tuple(getattr(robot, "actuated_joints", ())),
         robot_name=str(getattr(robot, "name", "")),
-        backend=kind,
-        workers=workers,
-        chunk_size=size,
-        elapsed=elapsed,
+        **how,
     )

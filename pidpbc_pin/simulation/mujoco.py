@@ -52,7 +52,6 @@ import importlib
 import math
 import os
 import re
-import time
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Iterable, Sequence
@@ -67,14 +66,7 @@ from ..errors import ConfigurationError, MeshWarning, SimulationError, URDFError
 from ..protocols import FloatArray
 from ..robot import Robot
 from .assemble import assemble
-from .closed_loop import (
-    ClosedLoop,
-    NonFinite,
-    Stop,
-    check_initial_law,
-    progress_reporter,
-    stop_message,
-)
+from .closed_loop import ClosedLoop, NonFinite, check_initial_law, progress_reporter, run_loop
 from .engine import ENGINES, simulate
 from .options import Options, given, set_field
 from .protocol import Controller
@@ -131,10 +123,11 @@ def _floor_inertial(
     return dm, di
 
 
-def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tuple[str, str, str]]:
+def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tuple[str, str]]:
     """Meshes resolved inside the robot's folders (:func:`pidpbc_pin._meshes.resolve_mesh`:
     the URDF's folder and ``package_dirs``, at most ``robot.max_mesh_bytes``) get their
-    absolute path; the others are left out, as (link, file name, why)."""
+    absolute path; the others are left out, as (link, file name), with a
+    :class:`~pidpbc_pin.errors.MeshWarning` (to the caller of :class:`MujocoPlant`)."""
     dropped = []
     dirs = tuple(robot.package_dirs)
     for link in root.iter("link"):
@@ -150,13 +143,19 @@ def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tu
                     continue
                 why = f"refused: {refused}" if refused else _UNREAD
                 link.remove(elem)
-                dropped.append((link.get("name", "?"), fname, why))
+                dropped.append((link.get("name", "?"), fname))
+                warnings.warn(
+                    f"link {dropped[-1][0]!r}: mesh {fname!r} {why}; its geometry is left out of "
+                    "the MuJoCo model (the dynamics do not depend on it)",
+                    MeshWarning,
+                    stacklevel=4,
+                )
     return dropped
 
 
 def _prepare_urdf(
     robot: Robot, min_mass: float, min_inertia: float, limits: bool
-) -> tuple[str, list[tuple[str, float, float]], list[tuple[str, str, str]]]:
+) -> tuple[str, list[tuple[str, float, float]], list[tuple[str, str]]]:
     """The Robot's URDF with MuJoCo's compiler block, floored inertials, resolved meshes
     (and without joint ranges unless ``limits``); the links whose inertial was raised, as
     (link, added mass, added moment), and the meshes left out, as (link, file name, why)."""
@@ -246,15 +245,7 @@ class MujocoPlant:
         min_inertia = validation.positive("min_inertia", min_inertia, unit="[kg m^2]")
         self.robot = robot
         xml, adjusted, dropped = _prepare_urdf(robot, min_mass, min_inertia, joint_limits)
-        for link, fname, why in dropped:
-            warnings.warn(
-                f"link {link!r}: mesh {fname!r} {why}; its geometry is left out of the MuJoCo "
-                "model (the dynamics do not depend on it)",
-                MeshWarning,
-                stacklevel=2,
-            )
-        self.adjusted_links = tuple(adjusted)
-        self.dropped_meshes = tuple((link, fname) for link, fname, _ in dropped)
+        self.adjusted_links, self.dropped_meshes = tuple(adjusted), tuple(dropped)
         try:
             self.model = m = mujoco.MjModel.from_xml_string(xml)
         except ValueError as exc:
@@ -267,10 +258,8 @@ class MujocoPlant:
         m.opt.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator.upper())
         m.opt.gravity[:] = np.asarray(robot.gravity, dtype=float)
         off = mujoco.mjtDisableBit
-        flags = int(off.mjDSBL_CONTACT) | int(off.mjDSBL_AUTORESET)
-        if not joint_limits:
-            flags |= int(off.mjDSBL_LIMIT)
-        m.opt.disableflags |= flags
+        m.opt.disableflags |= int(off.mjDSBL_CONTACT) | int(off.mjDSBL_AUTORESET)
+        m.opt.disableflags |= 0 if joint_limits else int(off.mjDSBL_LIMIT)
         for name, spring in getattr(robot, "springs", {}).items():
             jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
             m.jnt_stiffness[jid] = spring.stiffness
@@ -461,17 +450,24 @@ class _MujocoRun:
         if self.d_fun is not None:
             extra = np.asarray(self.d_fun(ta + 0.5 * length), dtype=float)
             d.qfrc_applied[plant.actuated_dof] = self.applied + extra
-        if length != self.h:
-            plant.model.opt.timestep = length
+        plant.model.opt.timestep = length
         plant.mj.mj_step(plant.model, d)
         plant.model.opt.timestep = self.h
         self.i += 1
 
-    def read(self, d: mujoco.MjData, x: FloatArray) -> None:
-        """The MuJoCo state of ``d`` into x[:2n] (paper's order)."""
-        plant, n = self.plant, self.loop.n
-        x[:n] = d.qpos[plant.qpos_index]
-        x[n : 2 * n] = d.qvel[plant.dof_index]
+    def read(self, d: mujoco.MjData, t: float, x: FloatArray) -> None:
+        """The MuJoCo state of ``d`` at t [s] into x[:2n] (paper's order), checked for NaN
+        and divergence (the controller's stop margin is checked by the engine's ticker, at
+        the ticks where the law is evaluated)."""
+        plant, n, bound = self.plant, self.loop.n, self.loop.opts.max_state_norm
+        xs = x[: 2 * n]
+        xs[:n] = d.qpos[plant.qpos_index]
+        xs[n:] = d.qvel[plant.dof_index]
+        if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
+            if not np.all(np.isfinite(xs)):
+                raise NonFinite(t, x.copy(), "the MuJoCo state")
+            if self.loop.norm_event(t, x) <= 0.0:
+                raise NonFinite(t, x.copy(), "", "diverged")
 
     def integrate(
         self, t0: float, x: FloatArray, t1: float, t_out: FloatArray
@@ -491,8 +487,7 @@ class _MujocoRun:
                 self.sample(d, ta, times[k], x.copy())
                 k += 1
             self.steps(d, ta, length)
-        self.read(d, x)
-        self.check(t1, x)
+        self.read(d, t1, x)
         if self.report is not None:
             self.report(t1)
         return None, x
@@ -506,21 +501,8 @@ class _MujocoRun:
             plant.mj.mj_copyData(d_ts, plant.model, d)
             self.steps(d_ts, ta, ts - ta)
             d = d_ts
-        self.read(d, x)
-        self.check(ts, x)
+        self.read(d, ts, x)
         self.record(ts, x, d)
-
-    def check(self, t: float, x: FloatArray) -> None:
-        """NaN or divergence of the MuJoCo state (the controller's stop margin is checked by
-        the engine's ticker, at the ticks where the law is evaluated)."""
-        loop, n = self.loop, self.loop.n
-        xs = x[: 2 * n]
-        bound = loop.opts.max_state_norm
-        if not float(xs @ xs) < bound * bound:  # cheap test first; NaN fails it too
-            if not np.all(np.isfinite(xs)):
-                raise NonFinite(t, x.copy(), "the MuJoCo state")
-            if float(np.max(np.abs(xs))) >= bound:
-                raise NonFinite(t, x.copy(), "", "diverged")
 
     def record(self, t: float, x: FloatArray, d: mujoco.MjData | None = None) -> None:
         """Keep the sample (t, x), with MuJoCo's qacc (of ``d``, default the run's data)
@@ -530,14 +512,6 @@ class _MujocoRun:
         plant.mj.mj_forward(plant.model, d)  # qacc under the applied force
         self.loop.record(t, x)
         self.qdd.append(d.qacc[plant.dof_index].copy())
-
-    def run(self) -> Stop | None:
-        """Every segment, on the schedule of the Pinocchio engine's sampled-data mode
-        (:func:`~pidpbc_pin.simulation.sampled.march`); the engine's ``Stop`` or None."""
-        try:
-            return march(self.loop, self.tick, self.record, self.integrate)[0]
-        except NonFinite as exc:
-            return Stop(exc.status, exc.t, exc.x, exc.what)
 
 
 def run_mujoco(o: Options) -> Trajectory:
@@ -596,28 +570,14 @@ def run_mujoco(o: Options) -> Trajectory:
     # diagnostics fall back to the controller's own V_N(q_u) per sample
     loop = ClosedLoop(o, auxiliary=False)
     run = _MujocoRun(loop, plant, progress_reporter(o))
-    wall0 = time.perf_counter()
-    with np.errstate(over="ignore", invalid="ignore"):
-        stop = run.run()
-    wall = time.perf_counter() - wall0
-    status, message = stop_message(loop, stop)
-    if stop is not None and np.all(np.isfinite(stop.x[: 2 * loop.n])):
-        if not loop.records.t or stop.t > loop.records.t[-1]:
-            run.record(stop.t, stop.x)
+    status, message, wall = run_loop(
+        loop, lambda: march(loop, run.tick, run.record, run.integrate)[0], run.record
+    )
     # the engine's Trajectory of the run, with MuJoCo's qdd, engine and nfev
-    traj = assemble(loop, status, message, wall)
-    qdd = np.array(run.qdd, dtype=float).reshape(len(traj.t), loop.n)
-    deferred = traj.__dict__["_deferred"]  # the signals stay deferred; qdd is MuJoCo's
-
-    def evaluate(part: str = "all") -> dict[str, FloatArray | None]:
-        values = {} if part == "qdd" else dict(deferred(part))
-        values["qdd"] = qdd
-        return values
-
-    traj.__dict__["_deferred"] = evaluate
+    qdd = np.array(run.qdd, dtype=float).reshape(-1, loop.n)
+    traj = assemble(loop, status, message, wall, qdd)
     traj.engine = "mujoco"
-    model = run.plant.model
-    stages = 4 if model.opt.integrator == run.plant.mj.mjtIntegrator.mjINT_RK4 else 1
+    stages = 4 if plant.model.opt.integrator == plant.mj.mjtIntegrator.mjINT_RK4 else 1
     traj.nfev = stages * run.i
     return traj
 
