@@ -196,9 +196,16 @@ class SignalBatch:
             z2 = np.ascontiguousarray(self.xi[:, -m:])
             law.load()
             law.filtered_many(
-                self._M, self._g, self._spring(), self.v, self.law_z1(), z2,
-                ctrl.law_parameters, tau, yd,
-            )  # fmt: skip
+                self._M,
+                self._g,
+                self._spring(),
+                self.v,
+                self.law_z1(),
+                z2,
+                ctrl.law_parameters,
+                tau,
+                yd,
+            )
             return tau
         out = self._kernel(True, at_law=True)
         tau = out[0].copy()

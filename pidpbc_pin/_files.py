@@ -395,8 +395,16 @@ def check_npz_sizes(path: str, max_bytes: int, fail: Callable[[str], TrajectoryF
         TrajectoryFileError: built by ``fail(reason)`` for the first violation.
     """
     size = os.path.getsize(path)
-    errors = (OSError, ValueError, EOFError, SyntaxError, zipfile.BadZipFile, zlib.error,
-              NotImplementedError, RuntimeError)  # fmt: skip
+    errors = (
+        OSError,
+        ValueError,
+        EOFError,
+        SyntaxError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+        RuntimeError,
+    )
     try:
         archive = zipfile.ZipFile(path)
     except errors as exc:

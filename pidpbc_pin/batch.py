@@ -241,8 +241,19 @@ class BatchResult(Result):
     chunk_size: int = 1
     elapsed: float = float("nan")
     #: the array columns, in the order of :meth:`to_pandas` (after status and message)
-    _COLUMNS = ("converged", "q0", "v0", "final_error", "error_norm", "settling_time",
-                "peak_torque", "t_end", "nfev", "wall_time", "cpu_time")  # fmt: skip
+    _COLUMNS = (
+        "converged",
+        "q0",
+        "v0",
+        "final_error",
+        "error_norm",
+        "settling_time",
+        "peak_torque",
+        "t_end",
+        "nfev",
+        "wall_time",
+        "cpu_time",
+    )
     #: how the batch was run
     _RUN = ("backend", "workers", "chunk_size", "elapsed")
     _FAILURES = 5  # failed runs whose messages the summary lists

@@ -451,9 +451,18 @@ class PIDPBC(EngineAdapter):
         self._zero_n = np.zeros(n)
         self._det_floor = gain_checks.det_floor(gains.ke, m)
         self.law_parameters = law.pack(
-            s, self.cancel_potential, gains.ke, gains.ka, gains.ku, self._det_floor,
-            self.filter_a, self.KP, self.KI, self.KD, robot.velocity_index,
-        )  # fmt: skip
+            s,
+            self.cancel_potential,
+            gains.ke,
+            gains.ka,
+            gains.ku,
+            self._det_floor,
+            self.filter_a,
+            self.KP,
+            self.KI,
+            self.KD,
+            robot.velocity_index,
+        )
 
     def _assign_equilibrium(self, q_star: object, guess: object) -> None:
         """Steps 3 and 4 (and a set-point change): q* resolved (:func:`_resolve_q_star`, the

@@ -224,10 +224,15 @@ def _searched(
         lead = [] if k is None else [k]  # the log10 kappa held fixed, if any
         free = bounds[len(lead) :]
         res = optimize.differential_evolution(
-            lambda y, lead=lead: closed.cost(np.concatenate([lead, y])), free, seed=seed,
-            maxiter=int(maxiter), popsize=int(popsize), init="latinhypercube", polish=True,
+            lambda y, lead=lead: closed.cost(np.concatenate([lead, y])),
+            free,
+            seed=seed,
+            maxiter=int(maxiter),
+            popsize=int(popsize),
+            init="latinhypercube",
+            polish=True,
             tol=1e-8,
-        )  # fmt: skip
+        )
         y = np.clip(np.asarray(res.x, dtype=float), free[:, 0], free[:, 1])
         Md, P, Kv = closed.design(np.concatenate([lead, y]))
         designs.append((float(Md[0, 0] / closed.M[0, 0]), Md, P, Kv))

@@ -1150,9 +1150,16 @@ def tune_gains(
         raise ConfigurationError(f"method must be one of {METHODS}, got {method!r:.60}")
     if method == "idapbc":
         return tune_idapbc(
-            robot, q_star, domain, samples, validation.seed(seed), maxiter=maxiter,
-            popsize=popsize, torque_limits=torque_limits, objective=str(objective),
-        )  # fmt: skip
+            robot,
+            q_star,
+            domain,
+            samples,
+            validation.seed(seed),
+            maxiter=maxiter,
+            popsize=popsize,
+            torque_limits=torque_limits,
+            objective=str(objective),
+        )
     t0 = time.perf_counter()
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
@@ -1170,10 +1177,21 @@ def tune_gains(
     diag = bool(diagonal) and robot.m > 1
     label = "decay" if weights else str(objective)
     make = functools.partial(
-        _Problem, robot, q_eq, bool(cancel_potential), report, samples=samples, seed=seed,
-        det_margin=float(det_margin), diagonal=diag, objective=label, limit=limit,
-        patterns=patterns, maxiter=int(maxiter), popsize=int(popsize),
-    )  # fmt: skip
+        _Problem,
+        robot,
+        q_eq,
+        bool(cancel_potential),
+        report,
+        samples=samples,
+        seed=seed,
+        det_margin=float(det_margin),
+        diagonal=diag,
+        objective=label,
+        limit=limit,
+        patterns=patterns,
+        maxiter=int(maxiter),
+        popsize=int(popsize),
+    )
 
     search: DomainSearch | None = None
     if domain is None:

@@ -276,8 +276,26 @@ class Trajectory:
         default=None, compare=False
     )
 
-    _ARRAYS = ("t", "q", "v", "qdd", "tau", "u", "z1", "z2", "y_d", "K", "det_K", "H_d", "U",
-               "q_star", "dissipation", "xi", "tau_command", "disturbance")  # fmt: skip
+    _ARRAYS = (
+        "t",
+        "q",
+        "v",
+        "qdd",
+        "tau",
+        "u",
+        "z1",
+        "z2",
+        "y_d",
+        "K",
+        "det_K",
+        "H_d",
+        "U",
+        "q_star",
+        "dissipation",
+        "xi",
+        "tau_command",
+        "disturbance",
+    )
 
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
@@ -609,8 +627,25 @@ class Trajectory:
     #: Signals of :meth:`to_pandas` and :meth:`to_xarray` when none are asked for.
     TABLE_DEFAULT = ("q", "v", "tau", "z1")
     #: Every signal :meth:`to_pandas` and :meth:`to_xarray` can hold, in column order.
-    TABLE_SIGNALS = ("q", "v", "qdd", "q_star", "tau", "u", "z1", "z2", "y_d", "tau_command",
-                     "disturbance", "K", "det_K", "H_d", "U", "dissipation", "xi")  # fmt: skip
+    TABLE_SIGNALS = (
+        "q",
+        "v",
+        "qdd",
+        "q_star",
+        "tau",
+        "u",
+        "z1",
+        "z2",
+        "y_d",
+        "tau_command",
+        "disturbance",
+        "K",
+        "det_K",
+        "H_d",
+        "U",
+        "dissipation",
+        "xi",
+    )
 
     def _table_signals(self, signals: Iterable[str] | str | None) -> list[str]:
         """The signals asked for, checked: ``None`` the defaults a run has, ``"all"`` every
@@ -821,12 +856,25 @@ def _positive(name: str, value: object) -> float:
 
 #: Text members of :meth:`Trajectory.save_npz`, and the value of each a file without it means
 #: (the later ones came with later versions).
-_NPZ_TEXT = {"status": None, "message": None, "robot_name": None, "form": None,
-             "plant_name": "", "engine": "pinocchio"}  # fmt: skip
+_NPZ_TEXT = {
+    "status": None,
+    "message": None,
+    "robot_name": None,
+    "form": None,
+    "plant_name": "",
+    "engine": "pinocchio",
+}
 #: Other members of every file of :meth:`Trajectory.save_npz` (control_period: NaN for None).
 _NPZ_META = ("coordinate_names", "setpoint_times", "nfev", "wall_time", "control_period")
-_NPZ_REQUIRED = ("t", "q", "v", "tau", "q_star", *(k for k, v in _NPZ_TEXT.items() if v is None),
-                 *_NPZ_META)  # fmt: skip
+_NPZ_REQUIRED = (
+    "t",
+    "q",
+    "v",
+    "tau",
+    "q_star",
+    *(k for k, v in _NPZ_TEXT.items() if v is None),
+    *_NPZ_META,
+)
 
 
 def _check_npz_shapes(
