@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import PidPbcError
 from ..protocols import FloatArray, IntArray
 from .closed_loop import ClosedLoop
-from .protocol import SignalBatchLike, SupportsDiagnostics, SupportsSignalBatch
+from .protocol import SignalBatchLike
 from .trajectory import DIAGNOSTICS, LAZY, Trajectory, limit_report
 
 __all__ = ["assemble"]
@@ -45,18 +45,25 @@ class _Signals:
 
         A segment's samples are consecutive, so its rows are a slice: the batch reads views
         of the recorded states."""
-        batches: list[tuple[slice, SignalBatchLike]] = []
+        return cast("list[tuple[slice, SignalBatchLike]]", self._segments("signal_batch") or [])
+
+    def _segments(self, method: str, *more: str) -> list[tuple[slice, Any]] | None:
+        """(rows, ``c.method(q, v, xi, *more, aux, period)``) of each segment with samples, the
+        arrays read at its rows (``more``: names of further ones, e.g. ``"applied"``); None
+        unless every controller has ``method``
+        (:class:`~pidpbc_pin.simulation.protocol.SupportsSignalBatch`,
+        :class:`~pidpbc_pin.simulation.protocol.SupportsDiagnostics`)."""
         controllers = self.loop.opts.controllers
-        if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
-            for i, c in enumerate(controllers):
-                rows = _rows(self.seg, i)
-                if rows.stop > rows.start:
-                    aux = None if self.aux is None else self.aux[rows]
-                    batch = cast("SupportsSignalBatch", c).signal_batch(
-                        self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
-                    )
-                    batches.append((rows, batch))
-        return batches
+        if not all(callable(getattr(c, method, None)) for c in controllers):
+            return None
+        parts = []
+        for i, c in enumerate(controllers):
+            rows = _rows(self.seg, i)
+            if rows.stop > rows.start:
+                args = [getattr(self, name)[rows] for name in ("q", "v", "xi", *more)]
+                aux = None if self.aux is None else self.aux[rows]
+                parts.append((rows, getattr(c, method)(*args, aux, self.loop.opts.period)))
+        return parts
 
     @functools.cached_property
     def commanded(self) -> np.ndarray:
@@ -124,14 +131,10 @@ class _Signals:
         every one of them (``"all"``)."""
         names = LAZY if part == "all" else (part,)
         for name in names:
-            if name in self._values:
-                continue
-            if name == "tau":
-                self._values["tau"] = self.applied
-            elif name == "qdd":
-                self._values["qdd"] = self.acceleration
-            else:
-                self._values.update(self.diagnostics(names if part == "all" else (name,)))
+            if name in ("tau", "qdd"):
+                self._values[name] = self.applied if name == "tau" else self.acceleration
+            elif name not in self._values:
+                self._values.update(self.diagnostics(names))
         return {name: self._values.get(name) for name in LAZY if name in self._values}
 
     def diagnostics(self, names: Sequence[str]) -> dict[str, FloatArray | None]:
@@ -149,31 +152,14 @@ class _Signals:
             ]
             merged = _merge(self.N, parts)
             return {name: merged.get(name) for name in wanted}
-        controllers = self.loop.opts.controllers
-        if not all(callable(getattr(c, "diagnostics", None)) for c in controllers):
-            return {name: None for name in DIAGNOSTICS}
-        tau, parts = self.applied, []
-        for i, c in enumerate(controllers):
-            rows = _rows(self.seg, i)
-            if rows.stop == rows.start:
-                continue
-            aux = None if self.aux is None else self.aux[rows]
-            values = cast("SupportsDiagnostics", c).diagnostics(
-                self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux, self.loop.opts.period
-            )
-            parts.append((rows, values))
-        out = _merge(self.N, parts)
+        given = self._segments("diagnostics", "applied")
+        out = {} if given is None else _merge(self.N, given)
         return {name: out.get(name) for name in DIAGNOSTICS}
 
 
 #: Diagnostics computed from the same terms, evaluated together when one is read.
-_TOGETHER = {
-    "y_d": ("y_d", "K", "det_K"),
-    "K": ("y_d", "K", "det_K"),
-    "det_K": ("y_d", "K", "det_K"),
-    "H_d": ("H_d", "U", "z1"),
-    "U": ("H_d", "U", "z1"),
-}
+_GAIN, _ENERGY = ("y_d", "K", "det_K"), ("H_d", "U", "z1")
+_TOGETHER = {**dict.fromkeys(_GAIN, _GAIN), **dict.fromkeys(_ENERGY[:2], _ENERGY)}
 
 
 def _rows(seg: IntArray, i: int) -> slice:

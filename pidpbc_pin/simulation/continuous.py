@@ -90,13 +90,6 @@ def solver_class(method: str) -> type[OdeSolver]:
     return cast("type[OdeSolver]", getattr(si, method))
 
 
-def _failed(solver: OdeSolver, msg: str | None, monitor: Monitor) -> Stop:
-    y = np.array(solver.y, dtype=float)
-    if monitor.recent(y.size) and monitor.bad_x is not None:
-        return Stop(monitor.bad_status, monitor.bad_t, monitor.bad_x, monitor.bad_what, solver.t, y)
-    return Stop("integration_failed", solver.t, y, str(msg))
-
-
 def _samples_at_stop(
     sol: DenseOutput, t_out: np.ndarray, k: int, t_stop: float, out: np.ndarray
 ) -> int:
@@ -179,9 +172,7 @@ def integrate(
         lambda ts, k, t_hi, rows: _samples_at_stop(solver.dense_output(), ts, k, t_hi, rows)
     )
     g_old = [ev(t0, x0) for ev in events]
-    k_out, n_out = 0, t_out.shape[0]
-    times = t_out.tolist()
-    t_next = times[0] if n_out else math.inf  # the next sample time
+    k_out, times = 0, [*t_out.tolist(), math.inf]  # times[k_out]: the next sample time
     t_pace, pace = t0, PACE_STEPS  # the time of the last pace check, steps until the next
     try:
         while True:
@@ -190,27 +181,25 @@ def integrate(
                 left = monitor.steps_left
                 detail = pace_stop(t_pace, solver.t, PACE_STEPS, opts.t_final, left, opts.max_steps)
                 if detail is not None:
-                    y = solver.y.copy()
-                    return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
+                    stop = Stop("integration_failed", solver.t, solver.y.copy(), detail)
+                    return stop, solver.t, stop.x, None, k_out
                 t_pace, pace = solver.t, PACE_STEPS
             if monitor.steps_left <= 0:
                 stop = budget_spent(opts.max_steps, solver.t, solver.y)
                 return stop, solver.t, stop.x, None, k_out
             monitor.steps_left -= 1
             msg = solver.step()
-            if solver.status == "failed":
-                stop = _failed(solver, msg, monitor)
-                return stop, solver.t, stop.x if stop.x_ok is None else stop.x_ok, None, k_out
             t_old, t_new, y_new = solver.t_old, solver.t, solver.y
+            if solver.status == "failed":
+                m, y = monitor, np.array(y_new, dtype=float)
+                if m.recent(y.size) and m.bad_x is not None:
+                    stop = Stop(m.bad_status, m.bad_t, m.bad_x, m.bad_what, t_new, y)
+                    return stop, t_new, y, None, k_out
+                return Stop("integration_failed", t_new, y, str(msg)), t_new, y, None, k_out
             if not math.isfinite(y_new.dot(y_new)) and not np.all(np.isfinite(y_new)):
                 y_bad = np.array(y_new, dtype=float)
-                return (
-                    Stop("nan", t_new, y_bad, "the integrated state", t_old),
-                    t_old,
-                    y_new,
-                    None,
-                    k_out,
-                )
+                stop = Stop("nan", t_new, y_bad, "the integrated state", t_old)
+                return stop, t_old, y_new, None, k_out
             g_old, t_stop, which, sol = _step_stop(solver, events, g_old)
             if t_stop is not None:  # then the step's interpolant is made
                 dense = cast("DenseOutput", sol)
@@ -218,10 +207,9 @@ def integrate(
                 x_stop = np.asarray(dense(t_stop), dtype=float)
                 status = monitor.stop_status if which == 0 else "diverged"
                 return Stop(status, t_stop, x_stop, ""), t_stop, x_stop, None, k_out
-            if t_next <= t_new:
+            if times[k_out] <= t_new:
                 # the dense output costs 3 more evaluations (DOP853): only for steps with samples
                 k_out = fill(t_out, k_out, t_new, out)
-                t_next = times[k_out] if k_out < n_out else math.inf
             if progress is not None:
                 progress(t_new)
             if solver.status == "finished":

@@ -74,7 +74,7 @@ import bisect
 import math
 import warnings
 from collections.abc import Callable
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -304,7 +304,6 @@ class Dop853Interpolant:
 
     def __init__(self, t_old: float, t: float, y_old: np.ndarray, F: np.ndarray) -> None:
         self.t_old, self.t, self.h = t_old, t, t - t_old
-        self.t_min, self.t_max = min(t_old, t), max(t_old, t)
         self.y_old, self.F = y_old, F
 
     def __call__(self, t: Any) -> np.ndarray:
@@ -361,9 +360,8 @@ class Dop853:
         if np.any(self.atol < 0):
             raise ValueError("`atol` must be non-negative.")
         self.status = "running"
-        self.nfev, self.njev, self.nlu = 0, 0, 0
+        self.nfev, self.njev, self.nlu = 1, 0, 0  # nfev: the f(t0, y0) made here
         self.fun, self.f = fun, fun(self.t, y.copy())
-        self.nfev += 1
         if not (type(self.f) is np.ndarray and self.f.dtype == y.dtype and self.f.shape == y.shape):
             # a list, or a scalar where n = 1: made an array (raises here where it cannot be)
             self.f = np.array(np.broadcast_to(np.asarray(self.f, dtype=float), y.shape))
@@ -494,16 +492,14 @@ class Dop853:
         if self.t == self.t_old:
             out[k:j] = self.y
             return j
-        rows = 12
         if self._many is None:
             self._extra_stages()
-            rows = 16
-        else:
+        else:  # rows 13..15 of the block made at the flush
             self.nfev += 3
         if self._P.shape[0] == 0:
             self._P, self._S = np.zeros((self.CAPACITY, 18, self.n)), np.zeros((self.CAPACITY, 4))
         P = self._P[self._m]
-        P[:rows] = self.K[:rows]
+        P[:16] = self.K
         P[12], P[16], P[17] = self.f_new, self.y_old, self.y
         self._S[self._m] = (self.h_previous, self.t_old, k, j)
         self._m += 1
@@ -522,16 +518,12 @@ class Dop853:
         m = self._m
         if m == 0:
             return
-        P, S = self._P[:m], self._S[:m]
-        if self._many is not None:
-            self._extra_held(P, S)
+        P, S, many = self._P[:m], self._S[:m], self._many
+        if many is not None:
+            # the extra stages 13..15 of every block held, a stage at a time: the states by
+            # one compiled call (the arithmetic of _extra_stages), the field at all of them by
+            # one call of fun.many
+            for s, c in _EXTRA:
+                P[:, s] = many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
         _fill_steps(P, S, self._t_out, self._out)
         self._m = 0
-
-    def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
-        """The extra stages 13..15 of every block held, a stage at a time: the states by one
-        compiled call (the arithmetic of :meth:`_extra_stages`), the field at all of them by
-        one call of ``fun.many``."""
-        many = cast("Callable[[np.ndarray, np.ndarray], np.ndarray]", self._many)
-        for s, c in _EXTRA:
-            P[:, s] = many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))

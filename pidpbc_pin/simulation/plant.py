@@ -19,7 +19,6 @@ disturbance [N] or [N m]. Velocity limits of the plant URDF are reported, never 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -54,13 +53,9 @@ class Plant:
         self.n, self.s, self.m = robot.n, robot.s, robot.m
         D = np.asarray(robot.damping_coefficients, dtype=float) if damping else None
         self.D = D if D is not None and np.any(D != 0.0) else None
-        fun = callable(disturbance)
-        self.disturbance_constant: FloatArray | None = (
-            None if disturbance is None or fun else cast("FloatArray", disturbance)
-        )
-        self.disturbance_function: _DisturbanceFunction | None = (
-            cast("_DisturbanceFunction", disturbance) if fun else None
-        )
+        fun = disturbance if callable(disturbance) else None
+        self.disturbance_function: _DisturbanceFunction | None = fun
+        self.disturbance_constant = None if callable(disturbance) else disturbance
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
         self._fd = robot.generalized_forward_dynamics
@@ -88,10 +83,9 @@ class Plant:
         """qdd (n,) under the applied actuated force ``tau`` (already saturated)."""
         gen = self._gen
         gen[self.s :] = tau
-        if self.disturbance_constant is not None:
-            gen[self.s :] += self.disturbance_constant
-        elif self.disturbance_function is not None:
-            gen[self.s :] += cast("FloatArray", self.disturbance(t))  # a function: not None
+        d = self.disturbance(t)
+        if d is not None:
+            gen[self.s :] += d
         return self._fd(q, v, gen if self.D is None else gen - self.D * v)
 
     @property
