@@ -46,8 +46,7 @@ def pinocchio_field(
     three quarters of its cost (the dense output's extra stages take it).
     """
     n, model, data = robot.n, robot.model, robot.data
-    crba, coriolis = pin.crba, pin.computeCoriolisMatrix
-    gravity = pin.computeGeneralizedGravity
+    crba, coriolis, gravity = pin.crba, pin.computeCoriolisMatrix, pin.computeGeneralizedGravity
     book, key, value = ({}, "", None) if note is None else note
     inv = robot.tangent_index
     perm = None if inv is None else np.concatenate([inv, n + inv])

@@ -55,7 +55,6 @@ the torque and leaves z1 to the paper's integrator.
 from __future__ import annotations
 
 import copy
-from typing import TypeAlias
 
 import numpy as np
 import pinocchio as pin
@@ -66,9 +65,6 @@ from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError
 from .protocols import TorqueLimits
 from .robot import Robot
-
-#: One evaluation of the dynamics: (M upper triangle, C, gravity, spring force).
-_Dynamics: TypeAlias = "tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]"
 
 __all__ = ["ANTI_WINDUP", "DT_RANGE", "DiscretePIDPBC"]
 
@@ -184,7 +180,7 @@ class DiscretePIDPBC:
         self.anti_windup = anti_windup
         self._ctrl = _private_controller(controller)
         robot = self._ctrl.robot
-        self._n, self._s, self._m = robot.n, robot.s, robot.m
+        self._n, self._m = robot.n, robot.m
         self._limits = _limits(torque_limits, robot)
         self._fast = self._ctrl.derivative == "exact"
         law.load()
@@ -193,8 +189,7 @@ class DiscretePIDPBC:
         self._reuse_terms = self._fast and self._ctrl.plain_sampled_update
         self._started = False
         self.ticks = 0
-        self.saturated = False
-        self.frozen = False
+        self.saturated = self.frozen = False
         # the applied integrator and the paper's; the same array while they agree (never
         # written in place: each tick makes new ones)
         self._z1 = self._z1_pid = np.zeros(self._m)
@@ -262,19 +257,13 @@ class DiscretePIDPBC:
             raise ConfigurationError("z2 is only for derivative='filtered'")
 
         def given(z: ArrayLike, what: str) -> np.ndarray:
-            z = np.atleast_1d(z) if _numeric(z) else z
-            return validation.state_vector(robot, z, what, self._m)
+            return validation.state_vector(robot, [z] if _numeric(z) else z, what, self._m)
 
         z1v = np.asarray(c.initial_integrator(q0), dtype=float) if z1 is None else given(z1, "z1")
-        z2v = None
-        if c.derivative == "filtered":
-            z2v = (
-                np.asarray(c.initial_filter_state(q0, v0), dtype=float)
-                if z2 is None
-                else given(z2, "z2")
-            )
         self._z1 = self._z1_pid = z1v.copy()
-        self._z2 = z2v
+        self._z2 = None if z2 is None else given(z2, "z2")
+        if z2 is None and c.derivative == "filtered":
+            self._z2 = np.asarray(c.initial_filter_state(q0, v0), dtype=float)
         self._y_prev = None
         self._started = True
         self.ticks = 0
@@ -344,8 +333,12 @@ class DiscretePIDPBC:
         if self._fast:
             # the tick's arithmetic on the applied integrator, in one compiled call on this
             # tick's terms (pidpbc_pin.law.held_tick): (tau at z0, Tustin's z1_k as in
-            # PIDPBC.tustin and law.tick, tau at z1_k); det K is the tick's (q alone)
-            terms = self._tick_terms(q, v)
+            # PIDPBC.tustin and law.tick, tau at z1_k); det K is the tick's (q alone). The
+            # terms (crba, Coriolis, gravity, springs) are read back from the private
+            # pin.Data, where the tick left them (Robot.last_pinocchio_terms), or, behind a
+            # subclass's own tick, made by a new pass
+            r = c.robot
+            terms = r.last_pinocchio_terms(q) if self._reuse_terms else r.pinocchio_terms(q, v)
             tau_old, z1_new, tau_new = law.held_tick(
                 *terms, v, z0, y0, 0.5 * self.dt, c.law_parameters
             )
@@ -357,15 +350,6 @@ class DiscretePIDPBC:
         if np.any(outward):
             return self._z1, tau_old, True  # held (an array no tick writes in place)
         return z1_new, tau_new, False
-
-    # ------------------------------------------------------------------ the law
-    def _tick_terms(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
-        """The dynamics terms of this tick's state for the clamp: read back from the private
-        ``pin.Data``, where the tick left them (:meth:`Robot.last_pinocchio_terms
-        <pidpbc_pin.robot.Robot.last_pinocchio_terms>`), or, behind a subclass's own tick,
-        from a new pass (one call each of crba, Coriolis, gravity)."""
-        robot = self._ctrl.robot
-        return robot.last_pinocchio_terms(q) if self._reuse_terms else robot.pinocchio_terms(q, v)
 
 
 def _numeric(x: object) -> bool:

@@ -124,9 +124,18 @@ def _step(fn: Callable[..., Any]) -> Callable[..., Any]:
 
 def compile_function(fn: Callable[..., Any], **options: Any) -> Any:
     """``numba.njit(cache=True, **options)(fn)``, or without the cache where Numba has nowhere
-    to write it (once, a RuntimeWarning naming ``NUMBA_CACHE_DIR``)."""
-    import numba  # third-party and heavy: loaded with the first compiled call
+    to write it (once, a RuntimeWarning naming ``NUMBA_CACHE_DIR``).
 
+    Raises:
+        ImportError: Numba cannot be imported (it is a dependency of pidpbc_pin).
+    """
+    try:
+        import numba  # third-party and heavy: loaded with the first compiled call
+    except (ImportError, OSError) as exc:
+        raise ImportError(
+            f"Numba could not be imported ({exc}); pidpbc_pin's control law is compiled with "
+            "Numba, a dependency: reinstall numba to fix this."
+        ) from exc
     try:
         return numba.njit(cache=True, **options)(fn)
     except RuntimeError as exc:  # "cannot cache function ...: no locator available"
@@ -154,13 +163,6 @@ def load() -> None:
     """
     if _state["loaded"]:
         return
-    try:
-        import numba  # noqa: F401  (third-party: loaded with the first torque)
-    except (ImportError, OSError) as exc:
-        raise ImportError(
-            f"Numba could not be imported ({exc}); pidpbc_pin's control law is compiled with "
-            "Numba, a dependency: reinstall numba to fix this."
-        ) from exc
     space = globals()
     for name, options in _COMPILED.items():
         space[name] = compile_function(space[name], **options)
@@ -463,6 +465,13 @@ def _prepared(Mu, Cp, gp, spring, v, P, full):
     return w, np.empty(w[9].shape[0])
 
 
+@_step
+def _scratch(n, P):
+    """A new workspace, no springs (n,) and a torque (m,), for s = ``P[0]``."""
+    s = int(P[0])
+    return workspace(n, s), np.zeros(n), np.empty(n - s)
+
+
 # ---------------------------------------------------------------------- entry points
 @_entry
 def torque(Mu, Cp, gp, spring, v, z1, P):
@@ -506,9 +515,7 @@ def filtered(Mu, gp, spring, v, z1, z2, P):
 @_entry
 def filtered_many(MU, G, SPR, V, Z1, Z2, P, tau, yd):
     """:func:`filtered` at the rows of the stacks, into tau (N, m) and yd (N, m)."""
-    n = MU.shape[1]
-    s = int(P[0])
-    w = workspace(n, s)
+    w = workspace(MU.shape[1], int(P[0]))
     for k in range(V.shape[0]):
         prepare(MU[k], MU[k], G[k], SPR[k], V[k], P, False, False, w)
         filtered_torque(Z1[k], Z2[k], P, w, tau[k])
@@ -544,22 +551,16 @@ def _field_at(Mu, Cp, gp, x, P, w, spring, tau, out):
 @_entry
 def field(Mu, Cp, gp, x, P):
     """(dx/dt, ok) of :func:`_field_at` at one state (no springs)."""
-    n = Mu.shape[0]
-    w = workspace(n, int(P[0]))
+    w, spring, tau = _scratch(Mu.shape[0], P)
     out = np.empty(x.shape[0])
-    ok = _field_at(Mu, Cp, gp, x, P, w, np.zeros(n), np.empty(n - int(P[0])), out)
-    return out, ok
+    return out, _field_at(Mu, Cp, gp, x, P, w, spring, tau, out)
 
 
 @_entry
 def field_many(MU, C, G, X, P, out, ok):
     """:func:`field` at the rows of X (B, 2n + m), from Pinocchio's terms of each row (MU, C
     (B, n, n), G (B, n)), into out (B, 2n + m) and ok (B,)."""
-    n = MU.shape[1]
-    s = int(P[0])
-    w = workspace(n, s)
-    spring = np.zeros(n)
-    tau = np.empty(n - s)
+    w, spring, tau = _scratch(MU.shape[1], P)
     for k in range(X.shape[0]):
         ok[k] = _field_at(MU[k], C[k], G[k], X[k], P, w, spring, tau, out[k])
 
@@ -693,20 +694,14 @@ def _lqr_field_at(Mu, Cp, gp, x, H, w, spring, tau, out):
 def lqr_field(Mu, Cp, gp, x, H):
     """(dx/dt, ok) of the LQR closed loop on its model, x = (q, qdot): tau of
     :func:`_lqr_law`, qdd of :func:`acceleration` (no springs)."""
-    n = Mu.shape[0]
-    s = int(H[0])
-    out = np.empty(2 * n)
-    ok = _lqr_field_at(Mu, Cp, gp, x, H, workspace(n, s), np.zeros(n), np.empty(n - s), out)
-    return out, ok
+    w, spring, tau = _scratch(Mu.shape[0], H)
+    out = np.empty(x.shape[0])
+    return out, _lqr_field_at(Mu, Cp, gp, x, H, w, spring, tau, out)
 
 
 @_entry
 def lqr_field_many(MU, C, G, X, H, out, ok):
     """:func:`lqr_field` at the rows of X (B, 2n)."""
-    n = MU.shape[1]
-    s = int(H[0])
-    w = workspace(n, s)
-    spring = np.zeros(n)
-    tau = np.empty(n - s)
+    w, spring, tau = _scratch(MU.shape[1], H)
     for k in range(X.shape[0]):
         ok[k] = _lqr_field_at(MU[k], C[k], G[k], X[k], H, w, spring, tau, out[k])

@@ -73,9 +73,6 @@ class _Signals:
         if self.batches:
             pieces = [(rows, batch.torque()) for rows, batch in self.batches]
             return _join(self.N, pieces, (self.loop.m,))
-        return self._commanded_per_sample()
-
-    def _commanded_per_sample(self) -> np.ndarray:
         tau = np.empty((self.N, self.loop.m))
         laws = [
             getattr(c, "control_unchecked", None) or c.control for c in self.loop.opts.controllers
@@ -109,14 +106,13 @@ class _Signals:
         tau = self.applied
         plant = self.loop.plant
         ok = np.isfinite(tau).all(axis=1)
-        batches = self.batches
-        if batches and plant.robot is self.loop.opts.ctrl.robot:
+        if self.batches and plant.robot is self.loop.opts.ctrl.robot:
             d = self.disturbance
             force = tau if d is None else tau + d
             extra = None if plant.D is None else -plant.D * self.v
             pieces = [
                 (rows, batch.acceleration(force[rows], None if extra is None else extra[rows]))
-                for rows, batch in batches
+                for rows, batch in self.batches
             ]
             qdd = _join(self.N, pieces, (self.loop.n,))
             qdd[~ok] = np.nan
@@ -208,20 +204,14 @@ def _limit_reports(loop: ClosedLoop, sig: _Signals) -> dict[str, Any]:
 
 def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajectory:
     """The :class:`Trajectory` of a finished run."""
-    o = loop.opts
-    sig = _Signals(loop)
-    n = loop.n
-    set_points = np.array([c.q_star for c in o.controllers], dtype=float).reshape(-1, n)
-    q_star = set_points[sig.seg]  # the set point of each sample's segment (N, n)
-    ctrl = o.ctrl
-    limited = loop.plant.limits is not None
-    deferred: dict[str, Any] = {name: None for name in LAZY}  # evaluated on first access
+    o, sig, ctrl = loop.opts, _Signals(loop), loop.opts.ctrl
+    set_points = np.array([c.q_star for c in o.controllers], dtype=float).reshape(-1, loop.n)
     return Trajectory(
         t=sig.t,
         q=sig.q,
         v=sig.v,
-        q_star=q_star,
-        **deferred,
+        q_star=set_points[sig.seg],  # the set point of each sample's segment (N, n)
+        **cast("dict[str, Any]", dict.fromkeys(LAZY)),  # deferred: evaluated on first access
         dissipation=sig.w,
         status=status,
         message=message,
@@ -234,7 +224,7 @@ def assemble(loop: ClosedLoop, status: str, message: str, wall: float) -> Trajec
         wall_time=wall,
         controller=ctrl,
         xi=sig.xi,
-        tau_command=sig.commanded if limited else None,
+        tau_command=None if loop.plant.limits is None else sig.commanded,
         disturbance=sig.disturbance,
         plant_name=str(getattr(loop.plant.robot, "name", "")),
         engine="pinocchio",

@@ -204,7 +204,6 @@ def _stage(K, s, f, y, h):  # pragma: no cover - compiled
     out = np.empty(n)
     for i in range(n):
         K[s - 1, i] = f[i]
-    for i in range(n):
         acc = 0.0
         for j in range(s):
             a = A[s, j]
@@ -219,11 +218,9 @@ def _finish(K, f, y, h, rtol, atol):  # pragma: no cover - compiled
     """K[11] <- f; (y_new, err): the step's end and DOP853's error norm (module docstring)."""
     n = y.shape[0]
     y_new = np.empty(n)
-    s5 = 0.0
-    s3 = 0.0
+    s5 = s3 = 0.0
     for i in range(n):
         K[11, i] = f[i]
-    for i in range(n):
         acc = 0.0
         e5 = 0.0
         for j in range(12):
@@ -233,9 +230,7 @@ def _finish(K, f, y, h, rtol, atol):  # pragma: no cover - compiled
                 e5 += E5[j] * k
         e3 = acc - (BHH[0] * K[0, i] + BHH[1] * K[8, i] + BHH[2] * K[11, i])
         y_new[i] = y[i] + h * acc
-        ay = abs(y[i])
-        an = abs(y_new[i])
-        sc = atol[i] + rtol * (ay if ay >= an else an)
+        sc = atol[i] + rtol * max(abs(y_new[i]), abs(y[i]))
         s5 += (e5 / sc) ** 2
         s3 += (e3 / sc) ** 2
     deno = s5 + 0.01 * s3
@@ -304,6 +299,7 @@ class Dop853Interpolant:
 
     def __init__(self, t_old: float, t: float, y_old: np.ndarray, F: np.ndarray) -> None:
         self.t_old, self.t, self.h = t_old, t, t - t_old
+        self.t_min, self.t_max = min(t_old, t), max(t_old, t)
         self.y_old, self.F = y_old, F
 
     def __call__(self, t: Any) -> np.ndarray:
@@ -338,10 +334,7 @@ class Dop853:
         rtol: float = 1e-3,
         atol: Any = 1e-6,
         first_step: float | None = None,
-        **extraneous: Any,
     ) -> None:
-        if extraneous:
-            raise TypeError(f"unexpected options for DOP853: {sorted(extraneous)}")
         if np.iscomplexobj(y0):
             raise TypeError("DOP853 here integrates real systems; y0 is complex")
         y = np.array(y0, dtype=float).reshape(-1)

@@ -45,8 +45,8 @@ def _ticks(ta: float, tb: float, T: float, grid: FloatArray) -> list[float]:
         j = np.searchsorted(grid, tk)
         lo = grid[np.maximum(j - 1, 0)]  # the output times either side, the lower first
         hi = grid[np.minimum(j, grid.size - 1)]
-        near_hi = (j < grid.size) & (np.abs(hi - tk) <= tol)
-        out = np.where(np.abs(lo - tk) <= tol, lo, np.where(near_hi, hi, tk))
+        # (where j = grid.size, hi is lo: the first test decides)
+        out = np.where(np.abs(lo - tk) <= tol, lo, np.where(np.abs(hi - tk) <= tol, hi, tk))
     return np.where(np.abs(tk - ta) <= tol, ta, out).tolist()
 
 
@@ -54,8 +54,7 @@ class _Ticker:
     """The controller side of the sampled loop: measurement, state update, held torque."""
 
     def __init__(self, loop: ClosedLoop) -> None:
-        self.loop = loop
-        o = loop.opts
+        self.loop, o = loop, loop.opts
         self.T = o.period
         self.noise = np.zeros(2 * loop.n) if o.noise_std is None else o.noise_std
         self.rng = None if o.noise_std is None else np.random.default_rng(o.seed)
@@ -97,9 +96,8 @@ class _Ticker:
         # the law is evaluated, hence can be singular, at the ticks only
         if loop.watch and loop.margin(q, v, xi) <= 0:
             raise NonFinite(t, x.copy(), "", loop.monitor.stop_status)
-        loop.held_xi = xi
         loop.ticks.append(tau)
-        loop.held_tau = tau
+        loop.held_xi, loop.held_tau = xi, tau
         if self.stepper is not None:
             self.stepper.hold(tau)
 
