@@ -99,8 +99,7 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
     )
     if isinstance(torque_limits, str) and torque_limits == "urdf":
         effort = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
-        ok = np.isfinite(effort) & (effort > 0)
-        bad = [j for j, good in zip(robot.actuated_joints, ok, strict=True) if not good]
+        bad = [j for j, e in zip(robot.actuated_joints, effort, strict=True) if not 0 < e < np.inf]
         if bad:
             raise ConfigurationError(
                 "torque_limits='urdf' needs a finite positive <limit effort> on every actuated "
@@ -115,12 +114,13 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"{what}; got {torque_limits!r}") from exc
     if arr.ndim == 0 or arr.shape == (m,):
-        hi = np.broadcast_to(arr, (m,)).copy()
-        lo = -hi
+        pair = np.outer([-1.0, 1.0], np.broadcast_to(arr, (m,)))  # (-b, b)
     elif arr.shape == (2, m) or (arr.shape == (2,) and m == 1):
-        lo, hi = arr.reshape(2, m).copy()
+        pair = arr.reshape(2, m).copy()
     else:
         raise ConfigurationError(f"{what}; got shape {arr.shape}")
+    pair.setflags(write=False)
+    lo, hi = pair  # read-only views
     if not np.all(lo < hi):  # also catches NaN
         raise ConfigurationError(f"{what}, with lower < upper and no NaN; got {torque_limits!r}")
     if not (np.all(lo <= 0.0) and np.all(hi >= 0.0)):
@@ -128,8 +128,6 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
             f"torque_limits must contain tau = 0 (lower <= 0 <= upper); got lower = {lo}, "
             f"upper = {hi}"
         )
-    lo.setflags(write=False)
-    hi.setflags(write=False)
     return lo, hi
 
 
@@ -176,8 +174,7 @@ class DiscretePIDPBC:
             raise ConfigurationError(
                 f"anti_windup must be 'conditional' or None, got {anti_windup!r}"
             )
-        self.dt = dt
-        self.anti_windup = anti_windup
+        self.dt, self.anti_windup = dt, anti_windup
         self._ctrl = _private_controller(controller)
         robot = self._ctrl.robot
         self._n, self._m = robot.n, robot.m
@@ -307,8 +304,9 @@ class DiscretePIDPBC:
             lo, hi = self._limits
             if np.any(tau < lo) or np.any(tau > hi):
                 saturated = True
-                if self.anti_windup == "conditional":
-                    z1, tau, frozen = self._clamp(q, v, y, z2, z1_pid, tau)
+                # (no integration at the first tick, where z1 = z1_pid)
+                if self.anti_windup == "conditional" and self._y_prev is not None:
+                    z1, tau, frozen = self._clamp(q, v, self._y_prev, y, z2)
                 tau = np.minimum(np.maximum(tau, lo), hi)
         self._z1, self._z1_pid, self._z2, self._y_prev = z1, z1_pid, z2, y
         self.saturated, self.frozen = saturated, frozen
@@ -316,20 +314,13 @@ class DiscretePIDPBC:
         return tau
 
     def _clamp(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        y: np.ndarray,
-        z2: np.ndarray | None,
-        z1_pid: np.ndarray,
-        tau_pid: np.ndarray,
+        self, q: np.ndarray, v: np.ndarray, y0: np.ndarray, y: np.ndarray, z2: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Conditional integration of the applied z1 while the torque of the paper's
-        integrator is out of limits: (z1, unclipped tau, frozen)."""
+        integrator is out of limits, after the first tick (y0: y_d of the previous one):
+        (z1, unclipped tau, frozen)."""
         lo, hi = self._limits  # type: ignore[misc]
-        c, z0, y0 = self._ctrl, self._z1, self._y_prev
-        if y0 is None:  # no integration at the first tick: z1 = z1_pid
-            return z1_pid, tau_pid, False
+        c, z0 = self._ctrl, self._z1
         if self._fast:
             # the tick's arithmetic on the applied integrator, in one compiled call on this
             # tick's terms (pidpbc_pin.law.held_tick): (tau at z0, Tustin's z1_k as in

@@ -77,10 +77,9 @@ class _Signals:
         laws = [
             getattr(c, "control_unchecked", None) or c.control for c in self.loop.opts.controllers
         ]
-        q, v, xi, seg = self.q, self.v, self.xi, self.seg
         for k in range(self.N):
             try:
-                tk, _ = laws[seg[k]](q[k], v[k], xi[k])
+                tk, _ = laws[self.seg[k]](self.q[k], self.v[k], self.xi[k])
             except (PidPbcError, np.linalg.LinAlgError):  # undefined at a stop sample
                 tk = np.nan
             tau[k] = tk

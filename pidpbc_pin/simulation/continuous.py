@@ -223,13 +223,9 @@ def run_continuous(
 ) -> tuple[Stop | None, np.ndarray]:
     """Integrate the continuous closed loop over every set-point segment; returns
     (stop or None, final state)."""
-    o = loop.opts
-    x = loop.initial_state()
-    events = loop.events()
-    rhs = loop.continuous_rhs()
-    grid = o.grid
+    o, x, grid = loop.opts, loop.initial_state(), loop.opts.grid
+    events, rhs = loop.events(), loop.continuous_rhs()
     step: float | None = None
-    stop: Stop | None = None
     for seg in range(len(o.controllers)):
         ta, tb = o.bounds[seg], o.bounds[seg + 1]
         if seg > 0:
@@ -242,6 +238,6 @@ def run_continuous(
         )
         loop.records.commit(inner[:k], loop.seg)
         if stop is not None:
-            break
+            return stop, x
         loop.record(tb, x)
-    return stop, x
+    return None, x

@@ -360,7 +360,6 @@ class Dop853:
             self.f = np.array(np.broadcast_to(np.asarray(self.f, dtype=float), y.shape))
             self.fun = lambda t, x: np.array(np.broadcast_to(np.asarray(fun(t, x), float), y.shape))
         self.K = np.zeros((16, n))  # the stages of the last step (rows as in the tableau)
-        self.f_new = self.f  # f at the end of the last step
         if first_step is None:
             self.h_abs = self._initial_step()
         else:
@@ -374,8 +373,7 @@ class Dop853:
         self._P, self._S, self._m = np.empty((0, 18, n)), np.empty((0, 4)), 0
         self._t_out: np.ndarray | None = None
         self._out: np.ndarray | None = None
-        self._source: np.ndarray | None = None  # the times of sample_later, as floats
-        self._times: list[float] = []
+        self._times: list[float] = []  # t_out as floats
 
     def _initial_step(self) -> float:
         """HNW I, Sec. II.4: h0 = 0.01 |y0| / |f0| (RMS norms scaled by atol + rtol |y0|),
@@ -410,7 +408,6 @@ class Dop853:
             return None
         t, y, fun, K = self.t, self.y, self.fun, self.K
         d, t_bound = self.direction, self.t_bound
-        rtol, atol = self.rtol, self.atol
         min_step = 10 * abs(math.nextafter(t, d * math.inf) - t)
         h_abs = max(min(self.h_abs, self.max_step), min_step)
         rejected = False
@@ -425,14 +422,14 @@ class Dop853:
             for s, c in _STAGES:
                 g = fun(t + c * h, _stage(K, s, g, y, h))
             self.nfev += 11
-            y_new, err = _finish(K, g, y, h, rtol, atol)
+            y_new, err = _finish(K, g, y, h, self.rtol, self.atol)
             if err < 1:
                 factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err**EXPONENT)
                 h_abs *= min(1.0, factor) if rejected else factor
                 break
             h_abs *= MIN_FACTOR if err != err else max(MIN_FACTOR, SAFETY * err**EXPONENT)
             rejected = True
-        self.f = self.f_new = fun(t_new, y_new)
+        self.f = fun(t_new, y_new)  # f at the end of the step, the next one's first stage
         self.nfev += 1
         self.h_previous, self.t_old, self.t, self.y_old, self.y = h, t, t_new, y, y_new
         self.h_abs = h_abs
@@ -441,9 +438,9 @@ class Dop853:
         return None
 
     def _extra_stages(self) -> None:
-        """The dense output's stages 13..15 into K (three evaluations), K[12] = f_new."""
+        """The dense output's stages 13..15 into K (three evaluations), K[12] = f (at the end)."""
         K, h, t_old, y_old, fun = self.K, self.h_previous, self.t_old, self.y_old, self.fun
-        g = self.f_new
+        g = self.f
         for s, c in _EXTRA:
             g = fun(t_old + c * h, _stage(K, s, g, y_old, h))
         K[15] = g
@@ -474,14 +471,12 @@ class Dop853:
         A step held is a block of :attr:`_P`, (18, n): its stages (rows 0..15; 13..15 made
         at the flush where the field has ``many``), y_old (16), y (17), and a row of
         :attr:`_S`: (h, t_old, k, j)."""
-        if t_out is not self._source:
-            self._source, self._times = t_out, t_out.tolist()
+        if t_out is not self._t_out or out is not self._out:
+            self.flush_samples()
+            self._t_out, self._out, self._times = t_out, out, t_out.tolist()
         j = bisect.bisect_right(self._times, t_hi, k)
         if j <= k:
             return j
-        if t_out is not self._t_out or out is not self._out:
-            self.flush_samples()
-            self._t_out, self._out = t_out, out
         if self.t == self.t_old:
             out[k:j] = self.y
             return j
@@ -493,7 +488,7 @@ class Dop853:
             self._P, self._S = np.zeros((self.CAPACITY, 18, self.n)), np.zeros((self.CAPACITY, 4))
         P = self._P[self._m]
         P[:16] = self.K
-        P[12], P[16], P[17] = self.f_new, self.y_old, self.y
+        P[12], P[16], P[17] = self.f, self.y_old, self.y
         self._S[self._m] = (self.h_previous, self.t_old, k, j)
         self._m += 1
         if self._m == self.CAPACITY:

@@ -56,6 +56,7 @@ class Plant:
         fun = disturbance if callable(disturbance) else None
         self.disturbance_function: _DisturbanceFunction | None = fun
         self.disturbance_constant = None if callable(disturbance) else disturbance
+        self.has_disturbance = disturbance is not None
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
         self._fd = robot.generalized_forward_dynamics
@@ -63,10 +64,6 @@ class Plant:
         self.direct_aba = not robot.has_continuous_joints and not robot.has_springs
         inv = robot.tangent_index
         self.permutation = None if inv is None else (inv, robot.velocity_index)
-
-    @property
-    def has_disturbance(self) -> bool:
-        return self.disturbance_constant is not None or self.disturbance_function is not None
 
     def disturbance(self, t: float) -> np.ndarray | None:
         """d(t) (m,) [N] or [N m], or None."""

@@ -64,11 +64,10 @@ class _Ticker:
         """(q, v) at the tick, fresh arrays: the state plus one Gaussian sample of noise a
         coordinate (std ``noise_std``) when asked."""
         n = self.loop.n
-        q, v = x[:n].copy(), x[n : 2 * n].copy()
+        y = x[: 2 * n]
         if self.rng is not None:
-            e = self.rng.normal(0.0, 1.0, 2 * n) * self.noise
-            q, v = q + e[:n], v + e[n:]
-        return q, v
+            y = y + self.rng.normal(0.0, 1.0, 2 * n) * self.noise
+        return y[:n].copy(), y[n:].copy()
 
     def update(self, c: Controller, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(tau_k, xi_k) by the controller's ``sampled_update(q, v, xi, period, memory) ->
@@ -164,18 +163,16 @@ class _FixedStep:
 
         self.general = rk4_step(n, np.arange(loop.dim), field)
         self._force = np.zeros(n)  # the held generalised force, in Pinocchio's joint order
-        p = loop.plant  # where the actuated coordinates sit in it:
-        self._actuated = np.arange(p.s, n) if p.permutation is None else p.permutation[1][p.s :]
+        p = loop.plant  # (its index of each coordinate: the tangent's, the velocity's)
+        inv, where = p.permutation or (np.arange(n), np.arange(n))
+        self._actuated = where[p.s :]  # where the actuated coordinates sit in the force
         # the fast step: pin.aba under the held force, where the force is constant over a tick
         self.fast: _Step | None = None
         if p.direct_aba and p.D is None and p.disturbance_function is None and loop.dim == 2 * n:
             model, data, aba, force = p.robot.model, p.robot.data, pin.aba, self._force
-            inv = np.arange(n) if p.permutation is None else p.permutation[0]
 
-            def fast(
-                t: float, x: FloatArray, q: FloatArray, v: FloatArray, out: FloatArray
-            ) -> None:
-                out[:] = aba(model, data, q, v, force)
+            def fast(t: float, x: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray) -> None:
+                a[:] = aba(model, data, q, v, force)
 
             self.fast = rk4_step(n, np.concatenate([inv, n + inv]), fast)
         self.hold(loop.held_tau)
@@ -185,11 +182,9 @@ class _FixedStep:
         Pinocchio's joint order."""
         if self.fast is None:
             return
-        p = self.loop.plant
-        force = p.saturate(tau)
-        if p.disturbance_constant is not None:
-            force = force + p.disturbance_constant
-        self._force[self._actuated] = force
+        p = self.loop.plant  # its disturbance is constant here, or None
+        force, d = p.saturate(tau), p.disturbance(0.0)
+        self._force[self._actuated] = force if d is None else force + d
 
     def step(self, t: float, x: FloatArray, h: float) -> tuple[FloatArray, float]:
         """One RK4 step of length h from (t, x): (the state, max |state[:2n]|)."""
