@@ -147,6 +147,8 @@ class DiscretePIDPBC:
     :meth:`step` as the initial state (the engine's z1(0) from q0, z2(0) from (q0, v0)).
 
     Attributes:
+        controller: the (private copy of the) controller of the set point in force.
+        torque_limits: (lower, upper), (m,) each [N] or [N m], or None.
         dt: the period [s].
         ticks: number of steps since the last reset.
         saturated: whether the last torque was clipped.
@@ -175,15 +177,15 @@ class DiscretePIDPBC:
                 f"anti_windup must be 'conditional' or None, got {anti_windup!r}"
             )
         self.dt, self.anti_windup = dt, anti_windup
-        self._ctrl = _private_controller(controller)
-        robot = self._ctrl.robot
+        self.controller = _private_controller(controller)
+        robot = self.controller.robot
         self._n, self._m = robot.n, robot.m
-        self._limits = _limits(torque_limits, robot)
-        self._fast = self._ctrl.derivative == "exact"
+        self.torque_limits = _limits(torque_limits, robot)
+        self._fast = self.controller.derivative == "exact"
         law.load()
         # PIDPBC's own tick (exact derivative, integrator form) runs crba, Coriolis and gravity
         # at the tick's state on the private data: the clamp reads them back, no second pass
-        self._reuse_terms = self._fast and self._ctrl.plain_sampled_update
+        self._reuse_terms = self._fast and self.controller.plain_sampled_update
         self._started = False
         self.ticks = 0
         self.saturated = self.frozen = False
@@ -195,21 +197,16 @@ class DiscretePIDPBC:
 
     # ------------------------------------------------------------------ state
     def __repr__(self) -> str:
-        lim = "none" if self._limits is None else f"[{self._limits[0]}, {self._limits[1]}]"
+        lim = "none" if self.torque_limits is None else "[{}, {}]".format(*self.torque_limits)
         return (
-            f"DiscretePIDPBC({self._ctrl!r}, dt={self.dt:g}, torque_limits={lim}, "
+            f"DiscretePIDPBC({self.controller!r}, dt={self.dt:g}, torque_limits={lim}, "
             f"anti_windup={self.anti_windup!r}, ticks={self.ticks})"
         )
 
     @property
-    def controller(self) -> PidPbcLike:
-        """The (private copy of the) controller of the set point in force."""
-        return self._ctrl
-
-    @property
     def q_star(self) -> np.ndarray:
         """The set point in force (n,)."""
-        return self._ctrl.q_star
+        return self.controller.q_star
 
     @property
     def z1(self) -> np.ndarray:
@@ -226,11 +223,6 @@ class DiscretePIDPBC:
         """The filter state (m,) of eq. (17) [appdif], or None for the exact derivative."""
         return None if self._z2 is None else self._z2.copy()
 
-    @property
-    def torque_limits(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(lower, upper) (m,) each, or None."""
-        return self._limits
-
     def reset(
         self,
         q0: ArrayLike,
@@ -246,7 +238,7 @@ class DiscretePIDPBC:
             q0: configuration (n,) [m]/[rad]; v0: velocity (n,), default zero.
             z1, z2: explicit initial states (m,) instead of the defaults.
         """
-        c = self._ctrl
+        c = self.controller
         robot = c.robot
         q0 = validation.state_vector(robot, q0, "q0")
         v0 = np.zeros(self._n) if v0 is None else validation.state_vector(robot, v0, "v0")
@@ -273,9 +265,9 @@ class DiscretePIDPBC:
         costs milliseconds (a root search and quadratures of V_N), so call it outside the
         time-critical part of a loop tick.
         """
-        c = self._ctrl
+        c = self.controller
         jump = np.asarray(c.integrator_jump(q_star), dtype=float)
-        self._ctrl = c.with_setpoint(q_star)
+        self.controller = c.with_setpoint(q_star)
         synced = self._z1 is self._z1_pid
         self._z1_pid = self._z1_pid + jump
         self._z1 = self._z1_pid if synced else self._z1 + jump
@@ -289,19 +281,19 @@ class DiscretePIDPBC:
             ConfigurationError: q or v not n finite numbers (the state is left unchanged).
             GainError: K(q_u) singular at q (A5 fails there; the state is left unchanged).
         """
-        check = self._ctrl.robot.check_vector
+        check = self.controller.robot.check_vector
         q, v = check(q, "q"), check(v, "v")
         if not self._started:
             self.reset(q, v)
         # the paper's tick is the engine's: the controller's own sampled update
         xi = self._z1_pid if self._z2 is None else np.concatenate([self._z1_pid, self._z2])
-        tau, xi, y = self._ctrl.sampled_update_unchecked(q, v, xi, self.dt, self._y_prev)
+        tau, xi, y = self.controller.sampled_update_unchecked(q, v, xi, self.dt, self._y_prev)
         m = self._m
         z1_pid = xi[:m].copy()
         z2 = None if self._z2 is None else xi[m:].copy()
         z1, frozen, saturated = z1_pid, False, False
-        if self._limits is not None:
-            lo, hi = self._limits
+        if self.torque_limits is not None:
+            lo, hi = self.torque_limits
             if np.any(tau < lo) or np.any(tau > hi):
                 saturated = True
                 # (no integration at the first tick, where z1 = z1_pid)
@@ -319,8 +311,8 @@ class DiscretePIDPBC:
         """Conditional integration of the applied z1 while the torque of the paper's
         integrator is out of limits, after the first tick (y0: y_d of the previous one):
         (z1, unclipped tau, frozen)."""
-        lo, hi = self._limits  # type: ignore[misc]
-        c, z0 = self._ctrl, self._z1
+        lo, hi = self.torque_limits  # type: ignore[misc]
+        c, z0 = self.controller, self._z1
         if self._fast:
             # the tick's arithmetic on the applied integrator, in one compiled call on this
             # tick's terms (pidpbc_pin.law.held_tick): (tau at z0, Tustin's z1_k as in

@@ -290,8 +290,7 @@ def coupling(v, s, w):
     """X = m_aa^-1 m_au and m_aa^-1 (one :func:`solve`), and Xdot qdot_u with
     Xdot = m_aa^-1 (mdot_au - mdot_aa X), Mdot = C + C^T (eq. (22) [dotvn])."""
     M, C, B, XA, T, Xdv = w[0], w[1], w[5], w[6], w[7], w[8]
-    n = M.shape[0]
-    m = n - s
+    m = M.shape[0] - s
     for i in range(m):
         for j in range(m):
             B[i, j] = M[s + i, s + j]
@@ -389,9 +388,8 @@ def drift_and_gain(v, s, cancel, ke, ka, ku, P, w):
 def prepare(Mu, Cp, gp, spring, v, P, with_c, full, w):
     """Everything of the law that does not depend on z1, into the workspace: M, C, grad V,
     X, y_d and (``full``) K and S."""
-    n = Mu.shape[0]
     s = int(P[0])
-    m = n - s
+    m = Mu.shape[0] - s
     gather(Mu, Cp, gp, spring, P, HEAD + 3 * m * m, with_c, w)
     coupling(v, s, w)
     output(v, s, P[3], P[4], w)
@@ -405,8 +403,7 @@ def exact_torque(z1, P, w, tau):
     tau = u + grad_a V (or u without cancellation); returns det K."""
     gv, B, yd, K, S, u = w[2], w[5], w[9], w[10], w[11], w[12]
     m = yd.shape[0]
-    n = gv.shape[0]
-    s = n - m
+    s = gv.shape[0] - m
     for i in range(m):
         acc = -S[i]
         for p in range(m):

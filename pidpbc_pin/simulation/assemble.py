@@ -102,8 +102,7 @@ class _Signals:
     def acceleration(self) -> np.ndarray:
         """qdd at every sample: the plant's forward dynamics under the applied torque (NaN
         where it is undefined); from the signal batches when the plant is the model."""
-        tau = self.applied
-        plant = self.loop.plant
+        tau, plant = self.applied, self.loop.plant
         ok = np.isfinite(tau).all(axis=1)
         if self.batches and plant.robot is self.loop.opts.ctrl.robot:
             d = self.disturbance

@@ -116,9 +116,8 @@ def _step_stop(
     change (+ to -) in the step, by Brent's method on the step's interpolant as
     ``solve_ivp`` does, or ``None``, which event, the step's interpolant or None)."""
     t_old, t_new = solver.t_old, solver.t
-    sol = None
     g_new = [ev(t_new, solver.y) for ev in events]
-    t_stop, which = None, -1
+    sol, t_stop, which = None, None, -1
     for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
         if ga > 0 and gb <= 0:
             sol = solver.dense_output() if sol is None else sol

@@ -74,7 +74,7 @@ import bisect
 import math
 import warnings
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -506,12 +506,16 @@ class Dop853:
         m = self._m
         if m == 0:
             return
-        P, S, many = self._P[:m], self._S[:m], self._many
-        if many is not None:
-            # the extra stages 13..15 of every block held, a stage at a time: the states by
-            # one compiled call (the arithmetic of _extra_stages), the field at all of them by
-            # one call of fun.many
-            for s, c in _EXTRA:
-                P[:, s] = many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
+        P, S = self._P[:m], self._S[:m]
+        if self._many is not None:
+            self._extra_held(P, S)
         _fill_steps(P, S, self._t_out, self._out)
         self._m = 0
+
+    def _extra_held(self, P: np.ndarray, S: np.ndarray) -> None:
+        """The extra stages 13..15 of every block held, a stage at a time: the states by one
+        compiled call (the arithmetic of :meth:`_extra_stages`), the field at all of them by
+        one call of ``fun.many``."""
+        many = cast("Callable[[np.ndarray, np.ndarray], np.ndarray]", self._many)
+        for s, c in _EXTRA:
+            P[:, s] = many(S[:, 1] + c * S[:, 0], _stage_rows(P, S, s))
