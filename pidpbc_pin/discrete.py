@@ -238,8 +238,7 @@ class DiscretePIDPBC:
             q0: configuration (n,) [m]/[rad]; v0: velocity (n,), default zero.
             z1, z2: explicit initial states (m,) instead of the defaults.
         """
-        c = self.controller
-        robot = c.robot
+        c, robot = self.controller, self.controller.robot
         q0 = validation.state_vector(robot, q0, "q0")
         v0 = np.zeros(self._n) if v0 is None else validation.state_vector(robot, v0, "v0")
         if z2 is not None and c.derivative != "filtered":
@@ -288,9 +287,8 @@ class DiscretePIDPBC:
         # the paper's tick is the engine's: the controller's own sampled update
         xi = self._z1_pid if self._z2 is None else np.concatenate([self._z1_pid, self._z2])
         tau, xi, y = self.controller.sampled_update_unchecked(q, v, xi, self.dt, self._y_prev)
-        m = self._m
-        z1_pid = xi[:m].copy()
-        z2 = None if self._z2 is None else xi[m:].copy()
+        z1_pid = xi[: self._m].copy()
+        z2 = None if self._z2 is None else xi[self._m :].copy()
         z1, frozen, saturated = z1_pid, False, False
         if self.torque_limits is not None:
             lo, hi = self.torque_limits

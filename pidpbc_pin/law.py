@@ -209,12 +209,10 @@ def solve(a, x):
     n, r = a.shape[0], x.shape[1]
     det = 1.0
     for c in range(n):
-        p = c
-        big = abs(a[c, c])
+        p, big = c, abs(a[c, c])
         for i in range(c + 1, n):
             if abs(a[i, c]) > big:
-                big = abs(a[i, c])
-                p = i
+                p, big = i, abs(a[i, c])
         if p != c:
             det = -det
             for j in range(c, n):
@@ -640,8 +638,7 @@ def evaluate_many(MU, C, G, SPR, V, Z1, P, with_c, out):
         for i in range(m):
             for j in range(m):
                 ha += e[i] * M[s + i, s + j] * e[j]
-        quad[k, 0] = 0.5 * hu
-        quad[k, 1] = 0.5 * ha
+        quad[k, 0], quad[k, 1] = 0.5 * hu, 0.5 * ha
 
 
 # ---------------------------------------------------------------------- the LQR baseline

@@ -370,7 +370,8 @@ class Dop853:
         many = getattr(fun, "many", None)
         self._many = many if callable(many) else None
         # the steps held by sample_later: m of them, written at t_out into out
-        self._P, self._S, self._m = np.empty((0, 18, n)), np.empty((0, 4)), 0
+        self._P, self._S = np.zeros((self.CAPACITY, 18, n)), np.zeros((self.CAPACITY, 4))
+        self._m = 0
         self._t_out: np.ndarray | None = None
         self._out: np.ndarray | None = None
         self._times: list[float] = []  # t_out as floats
@@ -387,8 +388,7 @@ class Dop853:
         scale = self.atol + np.abs(y0) * self.rtol
         d0 = float(np.sqrt(np.mean((y0 / scale) ** 2)))
         d1 = float(np.sqrt(np.mean((f0 / scale) ** 2)))
-        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-        h0 = min(h0, span)
+        h0 = min(1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1, span)
         f1 = self.fun(t0 + self.direction * h0, y0 + self.direction * h0 * f0)
         self.nfev += 1
         d2 = float(np.sqrt(np.mean(((f1 - f0) / scale) ** 2))) / h0
@@ -484,8 +484,6 @@ class Dop853:
             self._extra_stages()
         else:  # rows 13..15 of the block made at the flush
             self.nfev += 3
-        if self._P.shape[0] == 0:
-            self._P, self._S = np.zeros((self.CAPACITY, 18, self.n)), np.zeros((self.CAPACITY, 4))
         P = self._P[self._m]
         P[:16] = self.K
         P[12], P[16], P[17] = self.f, self.y_old, self.y

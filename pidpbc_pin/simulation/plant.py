@@ -49,8 +49,7 @@ class Plant:
         disturbance: FloatArray | _DisturbanceFunction | None,
         torque_limits: np.ndarray | None,
     ) -> None:
-        self.robot = robot
-        self.n, self.s, self.m = robot.n, robot.s, robot.m
+        self.robot, self.n, self.s, self.m = robot, robot.n, robot.s, robot.m
         D = np.asarray(robot.damping_coefficients, dtype=float) if damping else None
         self.D = D if D is not None and np.any(D != 0.0) else None
         fun = disturbance if callable(disturbance) else None
@@ -73,8 +72,7 @@ class Plant:
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """The applied force: tau clipped to [-limit, limit] (tau itself without limits)."""
-        lim = self.limits
-        return tau if lim is None else np.clip(tau, -lim, lim)
+        return tau if self.limits is None else np.clip(tau, -self.limits, self.limits)
 
     def acceleration(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """qdd (n,) under the applied actuated force ``tau`` (already saturated)."""

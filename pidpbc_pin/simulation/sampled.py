@@ -253,9 +253,7 @@ def march(
     :func:`_ticks`, its ends), a tick at each tick instant, a sample at the output times
     among them, and ``integrate(te, x, tn, t_out)`` between consecutive instants with the
     output times strictly inside; returns (stop or None, final state)."""
-    o = loop.opts
-    x = loop.initial_state()
-    grid = o.grid
+    o, x, grid = loop.opts, loop.initial_state(), loop.opts.grid
     grid_set = set(grid.tolist())
     for seg in range(len(o.controllers)):
         ta, tb = o.bounds[seg], o.bounds[seg + 1]
