@@ -55,7 +55,6 @@ the torque and leaves z1 to the paper's integrator.
 from __future__ import annotations
 
 import copy
-from typing import TypeAlias
 
 import numpy as np
 import pinocchio as pin
@@ -66,9 +65,6 @@ from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError
 from .protocols import TorqueLimits
 from .robot import Robot
-
-#: One evaluation of the dynamics: (M upper triangle, C, gravity, spring force).
-_Dynamics: TypeAlias = "tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]"
 
 __all__ = ["ANTI_WINDUP", "DT_RANGE", "DiscretePIDPBC"]
 
@@ -103,8 +99,7 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
     )
     if isinstance(torque_limits, str) and torque_limits == "urdf":
         effort = np.asarray(robot.effort_limits, dtype=float)[robot.s :]
-        ok = np.isfinite(effort) & (effort > 0)
-        bad = [j for j, good in zip(robot.actuated_joints, ok, strict=True) if not good]
+        bad = [j for j, e in zip(robot.actuated_joints, effort, strict=True) if not 0 < e < np.inf]
         if bad:
             raise ConfigurationError(
                 "torque_limits='urdf' needs a finite positive <limit effort> on every actuated "
@@ -119,12 +114,13 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
     except (TypeError, ValueError, OverflowError) as exc:
         raise ConfigurationError(f"{what}; got {torque_limits!r}") from exc
     if arr.ndim == 0 or arr.shape == (m,):
-        hi = np.broadcast_to(arr, (m,)).copy()
-        lo = -hi
+        pair = np.outer([-1.0, 1.0], np.broadcast_to(arr, (m,)))  # (-b, b)
     elif arr.shape == (2, m) or (arr.shape == (2,) and m == 1):
-        lo, hi = arr.reshape(2, m).copy()
+        pair = arr.reshape(2, m).copy()
     else:
         raise ConfigurationError(f"{what}; got shape {arr.shape}")
+    pair.setflags(write=False)
+    lo, hi = pair  # read-only views
     if not np.all(lo < hi):  # also catches NaN
         raise ConfigurationError(f"{what}, with lower < upper and no NaN; got {torque_limits!r}")
     if not (np.all(lo <= 0.0) and np.all(hi >= 0.0)):
@@ -132,8 +128,6 @@ def _limits(torque_limits: TorqueLimits, robot: Robot) -> tuple[np.ndarray, np.n
             f"torque_limits must contain tau = 0 (lower <= 0 <= upper); got lower = {lo}, "
             f"upper = {hi}"
         )
-    lo.setflags(write=False)
-    hi.setflags(write=False)
     return lo, hi
 
 
@@ -153,6 +147,8 @@ class DiscretePIDPBC:
     :meth:`step` as the initial state (the engine's z1(0) from q0, z2(0) from (q0, v0)).
 
     Attributes:
+        controller: the (private copy of the) controller of the set point in force.
+        torque_limits: (lower, upper), (m,) each [N] or [N m], or None.
         dt: the period [s].
         ticks: number of steps since the last reset.
         saturated: whether the last torque was clipped.
@@ -180,21 +176,19 @@ class DiscretePIDPBC:
             raise ConfigurationError(
                 f"anti_windup must be 'conditional' or None, got {anti_windup!r}"
             )
-        self.dt = dt
-        self.anti_windup = anti_windup
-        self._ctrl = _private_controller(controller)
-        robot = self._ctrl.robot
-        self._n, self._s, self._m = robot.n, robot.s, robot.m
-        self._limits = _limits(torque_limits, robot)
-        self._fast = self._ctrl.derivative == "exact"
+        self.dt, self.anti_windup = dt, anti_windup
+        self.controller = _private_controller(controller)
+        robot = self.controller.robot
+        self._n, self._m = robot.n, robot.m
+        self.torque_limits = _limits(torque_limits, robot)
+        self._fast = self.controller.derivative == "exact"
         law.load()
         # PIDPBC's own tick (exact derivative, integrator form) runs crba, Coriolis and gravity
         # at the tick's state on the private data: the clamp reads them back, no second pass
-        self._reuse_terms = self._fast and self._ctrl.plain_sampled_update
+        self._reuse_terms = self._fast and self.controller.plain_sampled_update
         self._started = False
         self.ticks = 0
-        self.saturated = False
-        self.frozen = False
+        self.saturated = self.frozen = False
         # the applied integrator and the paper's; the same array while they agree (never
         # written in place: each tick makes new ones)
         self._z1 = self._z1_pid = np.zeros(self._m)
@@ -203,21 +197,16 @@ class DiscretePIDPBC:
 
     # ------------------------------------------------------------------ state
     def __repr__(self) -> str:
-        lim = "none" if self._limits is None else f"[{self._limits[0]}, {self._limits[1]}]"
+        lim = "none" if self.torque_limits is None else "[{}, {}]".format(*self.torque_limits)
         return (
-            f"DiscretePIDPBC({self._ctrl!r}, dt={self.dt:g}, torque_limits={lim}, "
+            f"DiscretePIDPBC({self.controller!r}, dt={self.dt:g}, torque_limits={lim}, "
             f"anti_windup={self.anti_windup!r}, ticks={self.ticks})"
         )
 
     @property
-    def controller(self) -> PidPbcLike:
-        """The (private copy of the) controller of the set point in force."""
-        return self._ctrl
-
-    @property
     def q_star(self) -> np.ndarray:
         """The set point in force (n,)."""
-        return self._ctrl.q_star
+        return self.controller.q_star
 
     @property
     def z1(self) -> np.ndarray:
@@ -234,11 +223,6 @@ class DiscretePIDPBC:
         """The filter state (m,) of eq. (17) [appdif], or None for the exact derivative."""
         return None if self._z2 is None else self._z2.copy()
 
-    @property
-    def torque_limits(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """(lower, upper) (m,) each, or None."""
-        return self._limits
-
     def reset(
         self,
         q0: ArrayLike,
@@ -254,27 +238,20 @@ class DiscretePIDPBC:
             q0: configuration (n,) [m]/[rad]; v0: velocity (n,), default zero.
             z1, z2: explicit initial states (m,) instead of the defaults.
         """
-        c = self._ctrl
-        robot = c.robot
+        c, robot = self.controller, self.controller.robot
         q0 = validation.state_vector(robot, q0, "q0")
         v0 = np.zeros(self._n) if v0 is None else validation.state_vector(robot, v0, "v0")
         if z2 is not None and c.derivative != "filtered":
             raise ConfigurationError("z2 is only for derivative='filtered'")
 
         def given(z: ArrayLike, what: str) -> np.ndarray:
-            z = np.atleast_1d(z) if _numeric(z) else z
-            return validation.state_vector(robot, z, what, self._m)
+            return validation.state_vector(robot, [z] if _numeric(z) else z, what, self._m)
 
         z1v = np.asarray(c.initial_integrator(q0), dtype=float) if z1 is None else given(z1, "z1")
-        z2v = None
-        if c.derivative == "filtered":
-            z2v = (
-                np.asarray(c.initial_filter_state(q0, v0), dtype=float)
-                if z2 is None
-                else given(z2, "z2")
-            )
         self._z1 = self._z1_pid = z1v.copy()
-        self._z2 = z2v
+        self._z2 = None if z2 is None else given(z2, "z2")
+        if z2 is None and c.derivative == "filtered":
+            self._z2 = np.asarray(c.initial_filter_state(q0, v0), dtype=float)
         self._y_prev = None
         self._started = True
         self.ticks = 0
@@ -287,9 +264,9 @@ class DiscretePIDPBC:
         costs milliseconds (a root search and quadratures of V_N), so call it outside the
         time-critical part of a loop tick.
         """
-        c = self._ctrl
+        c = self.controller
         jump = np.asarray(c.integrator_jump(q_star), dtype=float)
-        self._ctrl = c.with_setpoint(q_star)
+        self.controller = c.with_setpoint(q_star)
         synced = self._z1 is self._z1_pid
         self._z1_pid = self._z1_pid + jump
         self._z1 = self._z1_pid if synced else self._z1 + jump
@@ -303,23 +280,23 @@ class DiscretePIDPBC:
             ConfigurationError: q or v not n finite numbers (the state is left unchanged).
             GainError: K(q_u) singular at q (A5 fails there; the state is left unchanged).
         """
-        check = self._ctrl.robot.check_vector
+        check = self.controller.robot.check_vector
         q, v = check(q, "q"), check(v, "v")
         if not self._started:
             self.reset(q, v)
         # the paper's tick is the engine's: the controller's own sampled update
         xi = self._z1_pid if self._z2 is None else np.concatenate([self._z1_pid, self._z2])
-        tau, xi, y = self._ctrl.sampled_update_unchecked(q, v, xi, self.dt, self._y_prev)
-        m = self._m
-        z1_pid = xi[:m].copy()
-        z2 = None if self._z2 is None else xi[m:].copy()
+        tau, xi, y = self.controller.sampled_update_unchecked(q, v, xi, self.dt, self._y_prev)
+        z1_pid = xi[: self._m].copy()
+        z2 = None if self._z2 is None else xi[self._m :].copy()
         z1, frozen, saturated = z1_pid, False, False
-        if self._limits is not None:
-            lo, hi = self._limits
+        if self.torque_limits is not None:
+            lo, hi = self.torque_limits
             if np.any(tau < lo) or np.any(tau > hi):
                 saturated = True
-                if self.anti_windup == "conditional":
-                    z1, tau, frozen = self._clamp(q, v, y, z2, z1_pid, tau)
+                # (no integration at the first tick, where z1 = z1_pid)
+                if self.anti_windup == "conditional" and self._y_prev is not None:
+                    z1, tau, frozen = self._clamp(q, v, self._y_prev, y, z2)
                 tau = np.minimum(np.maximum(tau, lo), hi)
         self._z1, self._z1_pid, self._z2, self._y_prev = z1, z1_pid, z2, y
         self.saturated, self.frozen = saturated, frozen
@@ -327,25 +304,22 @@ class DiscretePIDPBC:
         return tau
 
     def _clamp(
-        self,
-        q: np.ndarray,
-        v: np.ndarray,
-        y: np.ndarray,
-        z2: np.ndarray | None,
-        z1_pid: np.ndarray,
-        tau_pid: np.ndarray,
+        self, q: np.ndarray, v: np.ndarray, y0: np.ndarray, y: np.ndarray, z2: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray, bool]:
         """Conditional integration of the applied z1 while the torque of the paper's
-        integrator is out of limits: (z1, unclipped tau, frozen)."""
-        lo, hi = self._limits  # type: ignore[misc]
-        c, z0, y0 = self._ctrl, self._z1, self._y_prev
-        if y0 is None:  # no integration at the first tick: z1 = z1_pid
-            return z1_pid, tau_pid, False
+        integrator is out of limits, after the first tick (y0: y_d of the previous one):
+        (z1, unclipped tau, frozen)."""
+        lo, hi = self.torque_limits  # type: ignore[misc]
+        c, z0 = self.controller, self._z1
         if self._fast:
             # the tick's arithmetic on the applied integrator, in one compiled call on this
             # tick's terms (pidpbc_pin.law.held_tick): (tau at z0, Tustin's z1_k as in
-            # PIDPBC.tustin and law.tick, tau at z1_k); det K is the tick's (q alone)
-            terms = self._tick_terms(q, v)
+            # PIDPBC.tustin and law.tick, tau at z1_k); det K is the tick's (q alone). The
+            # terms (crba, Coriolis, gravity, springs) are read back from the private
+            # pin.Data, where the tick left them (Robot.last_pinocchio_terms), or, behind a
+            # subclass's own tick, made by a new pass
+            r = c.robot
+            terms = r.last_pinocchio_terms(q) if self._reuse_terms else r.pinocchio_terms(q, v)
             tau_old, z1_new, tau_new = law.held_tick(
                 *terms, v, z0, y0, 0.5 * self.dt, c.law_parameters
             )
@@ -357,15 +331,6 @@ class DiscretePIDPBC:
         if np.any(outward):
             return self._z1, tau_old, True  # held (an array no tick writes in place)
         return z1_new, tau_new, False
-
-    # ------------------------------------------------------------------ the law
-    def _tick_terms(self, q: np.ndarray, v: np.ndarray) -> _Dynamics:
-        """The dynamics terms of this tick's state for the clamp: read back from the private
-        ``pin.Data``, where the tick left them (:meth:`Robot.last_pinocchio_terms
-        <pidpbc_pin.robot.Robot.last_pinocchio_terms>`), or, behind a subclass's own tick,
-        from a new pass (one call each of crba, Coriolis, gravity)."""
-        robot = self._ctrl.robot
-        return robot.last_pinocchio_terms(q) if self._reuse_terms else robot.pinocchio_terms(q, v)
 
 
 def _numeric(x: object) -> bool:

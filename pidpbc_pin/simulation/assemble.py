@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import PidPbcError
 from ..protocols import FloatArray, IntArray
 from .closed_loop import ClosedLoop
-from .protocol import SignalBatchLike, SupportsDiagnostics, SupportsSignalBatch
+from .protocol import SignalBatchLike
 from .trajectory import DIAGNOSTICS, LAZY, Trajectory, limit_report
 
 __all__ = ["assemble"]
@@ -45,18 +45,25 @@ class _Signals:
 
         A segment's samples are consecutive, so its rows are a slice: the batch reads views
         of the recorded states."""
-        batches: list[tuple[slice, SignalBatchLike]] = []
+        return cast("list[tuple[slice, SignalBatchLike]]", self._segments("signal_batch") or [])
+
+    def _segments(self, method: str, *more: str) -> list[tuple[slice, Any]] | None:
+        """(rows, ``c.method(q, v, xi, *more, aux, period)``) of each segment with samples, the
+        arrays read at its rows (``more``: names of further ones, e.g. ``"applied"``); None
+        unless every controller has ``method``
+        (:class:`~pidpbc_pin.simulation.protocol.SupportsSignalBatch`,
+        :class:`~pidpbc_pin.simulation.protocol.SupportsDiagnostics`)."""
         controllers = self.loop.opts.controllers
-        if all(callable(getattr(c, "signal_batch", None)) for c in controllers):
-            for i, c in enumerate(controllers):
-                rows = _rows(self.seg, i)
-                if rows.stop > rows.start:
-                    aux = None if self.aux is None else self.aux[rows]
-                    batch = cast("SupportsSignalBatch", c).signal_batch(
-                        self.q[rows], self.v[rows], self.xi[rows], aux, self.loop.opts.period
-                    )
-                    batches.append((rows, batch))
-        return batches
+        if not all(callable(getattr(c, method, None)) for c in controllers):
+            return None
+        parts = []
+        for i, c in enumerate(controllers):
+            rows = _rows(self.seg, i)
+            if rows.stop > rows.start:
+                args = [getattr(self, name)[rows] for name in ("q", "v", "xi", *more)]
+                aux = None if self.aux is None else self.aux[rows]
+                parts.append((rows, getattr(c, method)(*args, aux, self.loop.opts.period)))
+        return parts
 
     @functools.cached_property
     def commanded(self) -> np.ndarray:
@@ -66,17 +73,13 @@ class _Signals:
         if self.batches:
             pieces = [(rows, batch.torque()) for rows, batch in self.batches]
             return _join(self.N, pieces, (self.loop.m,))
-        return self._commanded_per_sample()
-
-    def _commanded_per_sample(self) -> np.ndarray:
         tau = np.empty((self.N, self.loop.m))
         laws = [
             getattr(c, "control_unchecked", None) or c.control for c in self.loop.opts.controllers
         ]
-        q, v, xi, seg = self.q, self.v, self.xi, self.seg
         for k in range(self.N):
             try:
-                tk, _ = laws[seg[k]](q[k], v[k], xi[k])
+                tk, _ = laws[self.seg[k]](self.q[k], self.v[k], self.xi[k])
             except (PidPbcError, np.linalg.LinAlgError):  # undefined at a stop sample
                 tk = np.nan
             tau[k] = tk
@@ -99,17 +102,15 @@ class _Signals:
     def acceleration(self) -> np.ndarray:
         """qdd at every sample: the plant's forward dynamics under the applied torque (NaN
         where it is undefined); from the signal batches when the plant is the model."""
-        tau = self.applied
-        plant = self.loop.plant
+        tau, plant = self.applied, self.loop.plant
         ok = np.isfinite(tau).all(axis=1)
-        batches = self.batches
-        if batches and plant.robot is self.loop.opts.ctrl.robot:
+        if self.batches and plant.robot is self.loop.opts.ctrl.robot:
             d = self.disturbance
             force = tau if d is None else tau + d
             extra = None if plant.D is None else -plant.D * self.v
             pieces = [
                 (rows, batch.acceleration(force[rows], None if extra is None else extra[rows]))
-                for rows, batch in batches
+                for rows, batch in self.batches
             ]
             qdd = _join(self.N, pieces, (self.loop.n,))
             qdd[~ok] = np.nan
@@ -124,14 +125,10 @@ class _Signals:
         every one of them (``"all"``)."""
         names = LAZY if part == "all" else (part,)
         for name in names:
-            if name in self._values:
-                continue
-            if name == "tau":
-                self._values["tau"] = self.applied
-            elif name == "qdd":
-                self._values["qdd"] = self.acceleration
-            else:
-                self._values.update(self.diagnostics(names if part == "all" else (name,)))
+            if name in ("tau", "qdd"):
+                self._values[name] = self.applied if name == "tau" else self.acceleration
+            elif name not in self._values:
+                self._values.update(self.diagnostics(names))
         return {name: self._values.get(name) for name in LAZY if name in self._values}
 
     def diagnostics(self, names: Sequence[str]) -> dict[str, FloatArray | None]:
@@ -149,31 +146,14 @@ class _Signals:
             ]
             merged = _merge(self.N, parts)
             return {name: merged.get(name) for name in wanted}
-        controllers = self.loop.opts.controllers
-        if not all(callable(getattr(c, "diagnostics", None)) for c in controllers):
-            return {name: None for name in DIAGNOSTICS}
-        tau, parts = self.applied, []
-        for i, c in enumerate(controllers):
-            rows = _rows(self.seg, i)
-            if rows.stop == rows.start:
-                continue
-            aux = None if self.aux is None else self.aux[rows]
-            values = cast("SupportsDiagnostics", c).diagnostics(
-                self.q[rows], self.v[rows], self.xi[rows], tau[rows], aux, self.loop.opts.period
-            )
-            parts.append((rows, values))
-        out = _merge(self.N, parts)
+        given = self._segments("diagnostics", "applied")
+        out = {} if given is None else _merge(self.N, given)
         return {name: out.get(name) for name in DIAGNOSTICS}
 
 
 #: Diagnostics computed from the same terms, evaluated together when one is read.
-_TOGETHER = {
-    "y_d": ("y_d", "K", "det_K"),
-    "K": ("y_d", "K", "det_K"),
-    "det_K": ("y_d", "K", "det_K"),
-    "H_d": ("H_d", "U", "z1"),
-    "U": ("H_d", "U", "z1"),
-}
+_GAIN, _ENERGY = ("y_d", "K", "det_K"), ("H_d", "U", "z1")
+_TOGETHER = {**dict.fromkeys(_GAIN, _GAIN), **dict.fromkeys(_ENERGY[:2], _ENERGY)}
 
 
 def _rows(seg: IntArray, i: int) -> slice:
@@ -225,20 +205,14 @@ def assemble(
 ) -> Trajectory:
     """The :class:`Trajectory` of a finished run; ``qdd`` (N, n) the engine's own
     accelerations at the samples (MuJoCo's), else computed from the plant when asked for."""
-    o = loop.opts
-    sig = _Signals(loop, qdd)
-    n = loop.n
-    set_points = np.array([c.q_star for c in o.controllers], dtype=float).reshape(-1, n)
-    q_star = set_points[sig.seg]  # the set point of each sample's segment (N, n)
-    ctrl = o.ctrl
-    limited = loop.plant.limits is not None
-    deferred: dict[str, Any] = {name: None for name in LAZY}  # evaluated on first access
+    o, sig, ctrl = loop.opts, _Signals(loop, qdd), loop.opts.ctrl
+    set_points = np.array([c.q_star for c in o.controllers], dtype=float).reshape(-1, loop.n)
     return Trajectory(
         t=sig.t,
         q=sig.q,
         v=sig.v,
-        q_star=q_star,
-        **deferred,
+        q_star=set_points[sig.seg],  # the set point of each sample's segment (N, n)
+        **cast("dict[str, Any]", dict.fromkeys(LAZY)),  # deferred: evaluated on first access
         dissipation=sig.w,
         status=status,
         message=message,
@@ -251,7 +225,7 @@ def assemble(
         wall_time=wall,
         controller=ctrl,
         xi=sig.xi,
-        tau_command=sig.commanded if limited else None,
+        tau_command=None if loop.plant.limits is None else sig.commanded,
         disturbance=sig.disturbance,
         plant_name=str(getattr(loop.plant.robot, "name", "")),
         engine="pinocchio",

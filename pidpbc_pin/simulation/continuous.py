@@ -90,13 +90,6 @@ def solver_class(method: str) -> type[OdeSolver]:
     return cast("type[OdeSolver]", getattr(si, method))
 
 
-def _failed(solver: OdeSolver, msg: str | None, monitor: Monitor) -> Stop:
-    y = np.array(solver.y, dtype=float)
-    if monitor.recent(y.size) and monitor.bad_x is not None:
-        return Stop(monitor.bad_status, monitor.bad_t, monitor.bad_x, monitor.bad_what, solver.t, y)
-    return Stop("integration_failed", solver.t, y, str(msg))
-
-
 def _samples_at_stop(
     sol: DenseOutput, t_out: np.ndarray, k: int, t_stop: float, out: np.ndarray
 ) -> int:
@@ -123,9 +116,8 @@ def _step_stop(
     change (+ to -) in the step, by Brent's method on the step's interpolant as
     ``solve_ivp`` does, or ``None``, which event, the step's interpolant or None)."""
     t_old, t_new = solver.t_old, solver.t
-    sol = None
     g_new = [ev(t_new, solver.y) for ev in events]
-    t_stop, which = None, -1
+    sol, t_stop, which = None, None, -1
     for i, (ga, gb) in enumerate(zip(g_old, g_new, strict=True)):
         if ga > 0 and gb <= 0:
             sol = solver.dense_output() if sol is None else sol
@@ -179,9 +171,7 @@ def integrate(
         lambda ts, k, t_hi, rows: _samples_at_stop(solver.dense_output(), ts, k, t_hi, rows)
     )
     g_old = [ev(t0, x0) for ev in events]
-    k_out, n_out = 0, t_out.shape[0]
-    times = t_out.tolist()
-    t_next = times[0] if n_out else math.inf  # the next sample time
+    k_out, times = 0, [*t_out.tolist(), math.inf]  # times[k_out]: the next sample time
     t_pace, pace = t0, PACE_STEPS  # the time of the last pace check, steps until the next
     try:
         while True:
@@ -190,27 +180,25 @@ def integrate(
                 left = monitor.steps_left
                 detail = pace_stop(t_pace, solver.t, PACE_STEPS, opts.t_final, left, opts.max_steps)
                 if detail is not None:
-                    y = solver.y.copy()
-                    return Stop("integration_failed", solver.t, y, detail), solver.t, y, None, k_out
+                    stop = Stop("integration_failed", solver.t, solver.y.copy(), detail)
+                    return stop, solver.t, stop.x, None, k_out
                 t_pace, pace = solver.t, PACE_STEPS
             if monitor.steps_left <= 0:
                 stop = budget_spent(opts.max_steps, solver.t, solver.y)
                 return stop, solver.t, stop.x, None, k_out
             monitor.steps_left -= 1
             msg = solver.step()
-            if solver.status == "failed":
-                stop = _failed(solver, msg, monitor)
-                return stop, solver.t, stop.x if stop.x_ok is None else stop.x_ok, None, k_out
             t_old, t_new, y_new = solver.t_old, solver.t, solver.y
+            if solver.status == "failed":
+                m, y = monitor, np.array(y_new, dtype=float)
+                if m.recent(y.size) and m.bad_x is not None:
+                    stop = Stop(m.bad_status, m.bad_t, m.bad_x, m.bad_what, t_new, y)
+                    return stop, t_new, y, None, k_out
+                return Stop("integration_failed", t_new, y, str(msg)), t_new, y, None, k_out
             if not math.isfinite(y_new.dot(y_new)) and not np.all(np.isfinite(y_new)):
                 y_bad = np.array(y_new, dtype=float)
-                return (
-                    Stop("nan", t_new, y_bad, "the integrated state", t_old),
-                    t_old,
-                    y_new,
-                    None,
-                    k_out,
-                )
+                stop = Stop("nan", t_new, y_bad, "the integrated state", t_old)
+                return stop, t_old, y_new, None, k_out
             g_old, t_stop, which, sol = _step_stop(solver, events, g_old)
             if t_stop is not None:  # then the step's interpolant is made
                 dense = cast("DenseOutput", sol)
@@ -218,10 +206,9 @@ def integrate(
                 x_stop = np.asarray(dense(t_stop), dtype=float)
                 status = monitor.stop_status if which == 0 else "diverged"
                 return Stop(status, t_stop, x_stop, ""), t_stop, x_stop, None, k_out
-            if t_next <= t_new:
+            if times[k_out] <= t_new:
                 # the dense output costs 3 more evaluations (DOP853): only for steps with samples
                 k_out = fill(t_out, k_out, t_new, out)
-                t_next = times[k_out] if k_out < n_out else math.inf
             if progress is not None:
                 progress(t_new)
             if solver.status == "finished":
@@ -235,13 +222,9 @@ def run_continuous(
 ) -> tuple[Stop | None, np.ndarray]:
     """Integrate the continuous closed loop over every set-point segment; returns
     (stop or None, final state)."""
-    o = loop.opts
-    x = loop.initial_state()
-    events = loop.events()
-    rhs = loop.continuous_rhs()
-    grid = o.grid
+    o, x, grid = loop.opts, loop.initial_state(), loop.opts.grid
+    events, rhs = loop.events(), loop.continuous_rhs()
     step: float | None = None
-    stop: Stop | None = None
     for seg in range(len(o.controllers)):
         ta, tb = o.bounds[seg], o.bounds[seg + 1]
         if seg > 0:
@@ -254,6 +237,6 @@ def run_continuous(
         )
         loop.records.commit(inner[:k], loop.seg)
         if stop is not None:
-            break
+            return stop, x
         loop.record(tb, x)
-    return stop, x
+    return None, x

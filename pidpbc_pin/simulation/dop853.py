@@ -204,7 +204,6 @@ def _stage(K, s, f, y, h):  # pragma: no cover - compiled
     out = np.empty(n)
     for i in range(n):
         K[s - 1, i] = f[i]
-    for i in range(n):
         acc = 0.0
         for j in range(s):
             a = A[s, j]
@@ -219,11 +218,9 @@ def _finish(K, f, y, h, rtol, atol):  # pragma: no cover - compiled
     """K[11] <- f; (y_new, err): the step's end and DOP853's error norm (module docstring)."""
     n = y.shape[0]
     y_new = np.empty(n)
-    s5 = 0.0
-    s3 = 0.0
+    s5 = s3 = 0.0
     for i in range(n):
         K[11, i] = f[i]
-    for i in range(n):
         acc = 0.0
         e5 = 0.0
         for j in range(12):
@@ -233,9 +230,7 @@ def _finish(K, f, y, h, rtol, atol):  # pragma: no cover - compiled
                 e5 += E5[j] * k
         e3 = acc - (BHH[0] * K[0, i] + BHH[1] * K[8, i] + BHH[2] * K[11, i])
         y_new[i] = y[i] + h * acc
-        ay = abs(y[i])
-        an = abs(y_new[i])
-        sc = atol[i] + rtol * (ay if ay >= an else an)
+        sc = atol[i] + rtol * max(abs(y_new[i]), abs(y[i]))
         s5 += (e5 / sc) ** 2
         s3 += (e3 / sc) ** 2
     deno = s5 + 0.01 * s3
@@ -339,10 +334,7 @@ class Dop853:
         rtol: float = 1e-3,
         atol: Any = 1e-6,
         first_step: float | None = None,
-        **extraneous: Any,
     ) -> None:
-        if extraneous:
-            raise TypeError(f"unexpected options for DOP853: {sorted(extraneous)}")
         if np.iscomplexobj(y0):
             raise TypeError("DOP853 here integrates real systems; y0 is complex")
         y = np.array(y0, dtype=float).reshape(-1)
@@ -361,15 +353,13 @@ class Dop853:
         if np.any(self.atol < 0):
             raise ValueError("`atol` must be non-negative.")
         self.status = "running"
-        self.nfev, self.njev, self.nlu = 0, 0, 0
+        self.nfev, self.njev, self.nlu = 1, 0, 0  # nfev: the f(t0, y0) made here
         self.fun, self.f = fun, fun(self.t, y.copy())
-        self.nfev += 1
         if not (type(self.f) is np.ndarray and self.f.dtype == y.dtype and self.f.shape == y.shape):
             # a list, or a scalar where n = 1: made an array (raises here where it cannot be)
             self.f = np.array(np.broadcast_to(np.asarray(self.f, dtype=float), y.shape))
             self.fun = lambda t, x: np.array(np.broadcast_to(np.asarray(fun(t, x), float), y.shape))
         self.K = np.zeros((16, n))  # the stages of the last step (rows as in the tableau)
-        self.f_new = self.f  # f at the end of the last step
         if first_step is None:
             self.h_abs = self._initial_step()
         else:
@@ -380,11 +370,11 @@ class Dop853:
         many = getattr(fun, "many", None)
         self._many = many if callable(many) else None
         # the steps held by sample_later: m of them, written at t_out into out
-        self._P, self._S, self._m = np.empty((0, 18, n)), np.empty((0, 4)), 0
+        self._P, self._S = np.zeros((self.CAPACITY, 18, n)), np.zeros((self.CAPACITY, 4))
+        self._m = 0
         self._t_out: np.ndarray | None = None
         self._out: np.ndarray | None = None
-        self._source: np.ndarray | None = None  # the times of sample_later, as floats
-        self._times: list[float] = []
+        self._times: list[float] = []  # t_out as floats
 
     def _initial_step(self) -> float:
         """HNW I, Sec. II.4: h0 = 0.01 |y0| / |f0| (RMS norms scaled by atol + rtol |y0|),
@@ -398,8 +388,7 @@ class Dop853:
         scale = self.atol + np.abs(y0) * self.rtol
         d0 = float(np.sqrt(np.mean((y0 / scale) ** 2)))
         d1 = float(np.sqrt(np.mean((f0 / scale) ** 2)))
-        h0 = 1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1
-        h0 = min(h0, span)
+        h0 = min(1e-6 if d0 < 1e-5 or d1 < 1e-5 else 0.01 * d0 / d1, span)
         f1 = self.fun(t0 + self.direction * h0, y0 + self.direction * h0 * f0)
         self.nfev += 1
         d2 = float(np.sqrt(np.mean(((f1 - f0) / scale) ** 2))) / h0
@@ -419,7 +408,6 @@ class Dop853:
             return None
         t, y, fun, K = self.t, self.y, self.fun, self.K
         d, t_bound = self.direction, self.t_bound
-        rtol, atol = self.rtol, self.atol
         min_step = 10 * abs(math.nextafter(t, d * math.inf) - t)
         h_abs = max(min(self.h_abs, self.max_step), min_step)
         rejected = False
@@ -434,14 +422,14 @@ class Dop853:
             for s, c in _STAGES:
                 g = fun(t + c * h, _stage(K, s, g, y, h))
             self.nfev += 11
-            y_new, err = _finish(K, g, y, h, rtol, atol)
+            y_new, err = _finish(K, g, y, h, self.rtol, self.atol)
             if err < 1:
                 factor = MAX_FACTOR if err == 0 else min(MAX_FACTOR, SAFETY * err**EXPONENT)
                 h_abs *= min(1.0, factor) if rejected else factor
                 break
             h_abs *= MIN_FACTOR if err != err else max(MIN_FACTOR, SAFETY * err**EXPONENT)
             rejected = True
-        self.f = self.f_new = fun(t_new, y_new)
+        self.f = fun(t_new, y_new)  # f at the end of the step, the next one's first stage
         self.nfev += 1
         self.h_previous, self.t_old, self.t, self.y_old, self.y = h, t, t_new, y, y_new
         self.h_abs = h_abs
@@ -450,9 +438,9 @@ class Dop853:
         return None
 
     def _extra_stages(self) -> None:
-        """The dense output's stages 13..15 into K (three evaluations), K[12] = f_new."""
+        """The dense output's stages 13..15 into K (three evaluations), K[12] = f (at the end)."""
         K, h, t_old, y_old, fun = self.K, self.h_previous, self.t_old, self.y_old, self.fun
-        g = self.f_new
+        g = self.f
         for s, c in _EXTRA:
             g = fun(t_old + c * h, _stage(K, s, g, y_old, h))
         K[15] = g
@@ -483,28 +471,22 @@ class Dop853:
         A step held is a block of :attr:`_P`, (18, n): its stages (rows 0..15; 13..15 made
         at the flush where the field has ``many``), y_old (16), y (17), and a row of
         :attr:`_S`: (h, t_old, k, j)."""
-        if t_out is not self._source:
-            self._source, self._times = t_out, t_out.tolist()
+        if t_out is not self._t_out or out is not self._out:
+            self.flush_samples()
+            self._t_out, self._out, self._times = t_out, out, t_out.tolist()
         j = bisect.bisect_right(self._times, t_hi, k)
         if j <= k:
             return j
-        if t_out is not self._t_out or out is not self._out:
-            self.flush_samples()
-            self._t_out, self._out = t_out, out
         if self.t == self.t_old:
             out[k:j] = self.y
             return j
-        rows = 12
         if self._many is None:
             self._extra_stages()
-            rows = 16
-        else:
+        else:  # rows 13..15 of the block made at the flush
             self.nfev += 3
-        if self._P.shape[0] == 0:
-            self._P, self._S = np.zeros((self.CAPACITY, 18, self.n)), np.zeros((self.CAPACITY, 4))
         P = self._P[self._m]
-        P[:rows] = self.K[:rows]
-        P[12], P[16], P[17] = self.f_new, self.y_old, self.y
+        P[:16] = self.K
+        P[12], P[16], P[17] = self.f, self.y_old, self.y
         self._S[self._m] = (self.h_previous, self.t_old, k, j)
         self._m += 1
         if self._m == self.CAPACITY:

@@ -19,7 +19,6 @@ disturbance [N] or [N m]. Velocity limits of the plant URDF are reported, never 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -50,17 +49,13 @@ class Plant:
         disturbance: FloatArray | _DisturbanceFunction | None,
         torque_limits: np.ndarray | None,
     ) -> None:
-        self.robot = robot
-        self.n, self.s, self.m = robot.n, robot.s, robot.m
+        self.robot, self.n, self.s, self.m = robot, robot.n, robot.s, robot.m
         D = np.asarray(robot.damping_coefficients, dtype=float) if damping else None
         self.D = D if D is not None and np.any(D != 0.0) else None
-        fun = callable(disturbance)
-        self.disturbance_constant: FloatArray | None = (
-            None if disturbance is None or fun else cast("FloatArray", disturbance)
-        )
-        self.disturbance_function: _DisturbanceFunction | None = (
-            cast("_DisturbanceFunction", disturbance) if fun else None
-        )
+        fun = disturbance if callable(disturbance) else None
+        self.disturbance_function: _DisturbanceFunction | None = fun
+        self.disturbance_constant = None if callable(disturbance) else disturbance
+        self.has_disturbance = disturbance is not None
         self.limits = torque_limits
         self._gen = np.zeros(self.n)
         self._fd = robot.generalized_forward_dynamics
@@ -68,10 +63,6 @@ class Plant:
         self.direct_aba = not robot.has_continuous_joints and not robot.has_springs
         inv = robot.tangent_index
         self.permutation = None if inv is None else (inv, robot.velocity_index)
-
-    @property
-    def has_disturbance(self) -> bool:
-        return self.disturbance_constant is not None or self.disturbance_function is not None
 
     def disturbance(self, t: float) -> np.ndarray | None:
         """d(t) (m,) [N] or [N m], or None."""
@@ -81,17 +72,15 @@ class Plant:
 
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """The applied force: tau clipped to [-limit, limit] (tau itself without limits)."""
-        lim = self.limits
-        return tau if lim is None else np.clip(tau, -lim, lim)
+        return tau if self.limits is None else np.clip(tau, -self.limits, self.limits)
 
     def acceleration(self, t: float, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """qdd (n,) under the applied actuated force ``tau`` (already saturated)."""
         gen = self._gen
         gen[self.s :] = tau
-        if self.disturbance_constant is not None:
-            gen[self.s :] += self.disturbance_constant
-        elif self.disturbance_function is not None:
-            gen[self.s :] += cast("FloatArray", self.disturbance(t))  # a function: not None
+        d = self.disturbance(t)
+        if d is not None:
+            gen[self.s :] += d
         return self._fd(q, v, gen if self.D is None else gen - self.D * v)
 
     @property

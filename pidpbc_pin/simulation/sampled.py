@@ -45,8 +45,8 @@ def _ticks(ta: float, tb: float, T: float, grid: FloatArray) -> list[float]:
         j = np.searchsorted(grid, tk)
         lo = grid[np.maximum(j - 1, 0)]  # the output times either side, the lower first
         hi = grid[np.minimum(j, grid.size - 1)]
-        near_hi = (j < grid.size) & (np.abs(hi - tk) <= tol)
-        out = np.where(np.abs(lo - tk) <= tol, lo, np.where(near_hi, hi, tk))
+        # (where j = grid.size, hi is lo: the first test decides)
+        out = np.where(np.abs(lo - tk) <= tol, lo, np.where(np.abs(hi - tk) <= tol, hi, tk))
     return np.where(np.abs(tk - ta) <= tol, ta, out).tolist()
 
 
@@ -54,8 +54,7 @@ class _Ticker:
     """The controller side of the sampled loop: measurement, state update, held torque."""
 
     def __init__(self, loop: ClosedLoop) -> None:
-        self.loop = loop
-        o = loop.opts
+        self.loop, o = loop, loop.opts
         self.T = o.period
         self.noise = np.zeros(2 * loop.n) if o.noise_std is None else o.noise_std
         self.rng = None if o.noise_std is None else np.random.default_rng(o.seed)
@@ -65,11 +64,10 @@ class _Ticker:
         """(q, v) at the tick, fresh arrays: the state plus one Gaussian sample of noise a
         coordinate (std ``noise_std``) when asked."""
         n = self.loop.n
-        q, v = x[:n].copy(), x[n : 2 * n].copy()
+        y = x[: 2 * n]
         if self.rng is not None:
-            e = self.rng.normal(0.0, 1.0, 2 * n) * self.noise
-            q, v = q + e[:n], v + e[n:]
-        return q, v
+            y = y + self.rng.normal(0.0, 1.0, 2 * n) * self.noise
+        return y[:n].copy(), y[n:].copy()
 
     def update(self, c: Controller, q: FloatArray, v: FloatArray) -> tuple[FloatArray, FloatArray]:
         """(tau_k, xi_k) by the controller's ``sampled_update(q, v, xi, period, memory) ->
@@ -97,9 +95,8 @@ class _Ticker:
         # the law is evaluated, hence can be singular, at the ticks only
         if loop.watch and loop.margin(q, v, xi) <= 0:
             raise NonFinite(t, x.copy(), "", loop.monitor.stop_status)
-        loop.held_xi = xi
         loop.ticks.append(tau)
-        loop.held_tau = tau
+        loop.held_xi, loop.held_tau = xi, tau
         if self.stepper is not None:
             self.stepper.hold(tau)
 
@@ -166,18 +163,16 @@ class _FixedStep:
 
         self.general = rk4_step(n, np.arange(loop.dim), field)
         self._force = np.zeros(n)  # the held generalised force, in Pinocchio's joint order
-        p = loop.plant  # where the actuated coordinates sit in it:
-        self._actuated = np.arange(p.s, n) if p.permutation is None else p.permutation[1][p.s :]
+        p = loop.plant  # (its index of each coordinate: the tangent's, the velocity's)
+        inv, where = p.permutation or (np.arange(n), np.arange(n))
+        self._actuated = where[p.s :]  # where the actuated coordinates sit in the force
         # the fast step: pin.aba under the held force, where the force is constant over a tick
         self.fast: _Step | None = None
         if p.direct_aba and p.D is None and p.disturbance_function is None and loop.dim == 2 * n:
             model, data, aba, force = p.robot.model, p.robot.data, pin.aba, self._force
-            inv = np.arange(n) if p.permutation is None else p.permutation[0]
 
-            def fast(
-                t: float, x: FloatArray, q: FloatArray, v: FloatArray, out: FloatArray
-            ) -> None:
-                out[:] = aba(model, data, q, v, force)
+            def fast(t: float, x: FloatArray, q: FloatArray, v: FloatArray, a: FloatArray) -> None:
+                a[:] = aba(model, data, q, v, force)
 
             self.fast = rk4_step(n, np.concatenate([inv, n + inv]), fast)
         self.hold(loop.held_tau)
@@ -187,11 +182,9 @@ class _FixedStep:
         Pinocchio's joint order."""
         if self.fast is None:
             return
-        p = self.loop.plant
-        force = p.saturate(tau)
-        if p.disturbance_constant is not None:
-            force = force + p.disturbance_constant
-        self._force[self._actuated] = force
+        p = self.loop.plant  # its disturbance is constant here, or None
+        force, d = p.saturate(tau), p.disturbance(0.0)
+        self._force[self._actuated] = force if d is None else force + d
 
     def step(self, t: float, x: FloatArray, h: float) -> tuple[FloatArray, float]:
         """One RK4 step of length h from (t, x): (the state, max |state[:2n]|)."""
@@ -260,9 +253,7 @@ def march(
     :func:`_ticks`, its ends), a tick at each tick instant, a sample at the output times
     among them, and ``integrate(te, x, tn, t_out)`` between consecutive instants with the
     output times strictly inside; returns (stop or None, final state)."""
-    o = loop.opts
-    x = loop.initial_state()
-    grid = o.grid
+    o, x, grid = loop.opts, loop.initial_state(), loop.opts.grid
     grid_set = set(grid.tolist())
     for seg in range(len(o.controllers)):
         ta, tb = o.bounds[seg], o.bounds[seg + 1]
