@@ -580,10 +580,16 @@ def evaluate_outputs(N: int, n: int, m: int) -> tuple[np.ndarray, ...]:
     """Arrays for :func:`evaluate_many`'s ``out`` at N states: tau (N, m), det K (N),
     y_d (N, m), K (N, m, m), Y (N, n, m), a (N, n), grad V (N, n), quad (N, 2), S (N, m)."""
     return (
-        np.empty((N, m)), np.empty(N), np.empty((N, m)), np.empty((N, m, m)),
-        np.empty((N, n, m)), np.empty((N, n)), np.empty((N, n)), np.empty((N, 2)),
         np.empty((N, m)),
-    )  # fmt: skip
+        np.empty(N),
+        np.empty((N, m)),
+        np.empty((N, m, m)),
+        np.empty((N, n, m)),
+        np.empty((N, n)),
+        np.empty((N, n)),
+        np.empty((N, 2)),
+        np.empty((N, m)),
+    )
 
 
 @_entry

@@ -345,8 +345,9 @@ class Dop853:
             raise ValueError("`max_step` must be positive.")
         self.max_step = float(max_step)
         if rtol < 100 * np.finfo(float).eps:
-            warnings.warn(f"rtol = {rtol:g} is below 100 eps: raised to it", PidPbcWarning,
-                          stacklevel=2)  # fmt: skip
+            warnings.warn(
+                f"rtol = {rtol:g} is below 100 eps: raised to it", PidPbcWarning, stacklevel=2
+            )
             rtol = 100 * np.finfo(float).eps
         self.rtol = float(rtol)
         self.atol = np.array(np.broadcast_to(np.asarray(atol, dtype=float), (n,)))
