@@ -86,8 +86,7 @@ def _weight(name: str, value: ArrayLike, size: int, strict: bool) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise GainError(f"weight {name} has non-finite entries")
     scale = max(1.0, float(np.abs(arr).max()))
-    if not np.allclose(arr, arr.T, rtol=0.0, atol=1e-12 * scale):
-        asym = float(np.abs(arr - arr.T).max())
+    if (asym := float(np.abs(arr - arr.T).max())) > 1e-12 * scale:
         raise GainError(f"weight {name} must be symmetric (max |{name} - {name}^T| = {asym:.3g})")
     arr = 0.5 * (arr + arr.T)
     w = float(np.linalg.eigvalsh(arr)[0])

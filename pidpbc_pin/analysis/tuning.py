@@ -977,18 +977,12 @@ class _DomainSearch:
 _INTEGER_OPTIONS = (("maxiter", 1), ("popsize", 4), ("mix_evaluations", 1))
 
 
-def _options(
-    objective: object, lemma1: object, det_margin: object, *integers: object
-) -> dict[str, float] | None:
+def _options(objective: object, lemma1: object, *integers: object) -> dict[str, float] | None:
     """The options of :func:`tune_gains` checked (``integers``: those of
     :data:`_INTEGER_OPTIONS`, in order); the weights of a mixed objective (a mapping), or
     None for "decay" / "region"."""
     if not (isinstance(lemma1, (bool, np.bool_)) or (isinstance(lemma1, str) and lemma1 == "auto")):
         raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
-    if isinstance(det_margin, bool) or not (
-        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
-    ):
-        raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
     for (name, lo), val in zip(_INTEGER_OPTIONS, integers, strict=True):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
             raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
@@ -1164,7 +1158,8 @@ def tune_gains(
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     samples, seed = validation.samples(samples), validation.seed(seed)
-    weights = _options(objective, lemma1, det_margin, maxiter, popsize, mix_evaluations)
+    det_margin = validation.tolerance(det_margin, "det_margin", DET_MARGIN)
+    weights = _options(objective, lemma1, maxiter, popsize, mix_evaluations)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
     any_gains = Gains(ke=1.0, ka=1.0, ku=2.0)  # q* resolved and checked as PIDPBC does
@@ -1174,7 +1169,6 @@ def tune_gains(
     limit = torque_limit(robot, torque_limits)
     sigma = _sign_of_keku(robot, q_eq)
     patterns, holds1, notes = _patterns(sigma, lemma1)
-    diag = bool(diagonal) and robot.m > 1
     label = "decay" if weights else str(objective)
     make = functools.partial(
         _Problem,
@@ -1184,8 +1178,8 @@ def tune_gains(
         report,
         samples=samples,
         seed=seed,
-        det_margin=float(det_margin),
-        diagonal=diag,
+        det_margin=det_margin,
+        diagonal=bool(diagonal) and robot.m > 1,
         objective=label,
         limit=limit,
         patterns=patterns,
