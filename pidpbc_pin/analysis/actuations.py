@@ -291,13 +291,12 @@ def find_actuations(
         )
     cand = tuple(j for j in joints if j in wanted)
     top = min(len(cand), n - 1)
-    kmax = top if max_actuated is None else max_actuated
-    if isinstance(kmax, bool) or not isinstance(kmax, (int, np.integer)) or not 1 <= kmax <= top:
+    kmax = top if max_actuated is None else validation.integer("max_actuated", max_actuated)
+    if not 1 <= kmax <= top:
         raise ConfigurationError(
             f"max_actuated must be an integer from 1 to {top} ({n} movable joints, "
             f"{len(cand)} candidates, never all joints actuated), got {max_actuated!r}"
         )
-    kmax = int(kmax)
     if domain is not None and not isinstance(domain, Mapping):
         raise ConfigurationError(
             "domain must be a dict {joint: (lower, upper)} (its meaning must not depend on "

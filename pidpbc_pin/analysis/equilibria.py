@@ -37,7 +37,7 @@ is constant on every start (no gravity along it: a cart on a level rail) is repo
 from __future__ import annotations
 
 import itertools
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, fields
 from typing import overload
 
@@ -166,12 +166,13 @@ def _eigen_text(lam: FloatArray) -> str:
 
 
 @dataclass(frozen=True, repr=False, eq=False)
-class EquilibriumTable(Result):
+class EquilibriumTable(Result, Sequence[Equilibrium]):
     """The assignable equilibria of a robot (:func:`equilibria`): a sequence of
     :class:`Equilibrium`, by increasing V_u (a pendulum: hanging first, upright last).
 
-    ``table[i]``, ``len(table)``, ``for e in table``; :meth:`of_kind`; ``print(table)`` shows
-    them with q* at full precision, to paste back as ``q_star``.
+    ``table[i]``, ``len(table)``, ``for e in table`` (a ``collections.abc.Sequence``);
+    :meth:`of_kind`; ``print(table)`` shows them with q* at full precision, to paste back as
+    ``q_star``.
 
     Attributes:
         entries: the equilibria.
@@ -204,9 +205,6 @@ class EquilibriumTable(Result):
     def __getitem__(self, i: slice) -> tuple[Equilibrium, ...]: ...
     def __getitem__(self, i: int | slice) -> Equilibrium | tuple[Equilibrium, ...]:
         return self.entries[i]
-
-    def __iter__(self) -> Iterator[Equilibrium]:
-        return iter(self.entries)
 
     def __len__(self) -> int:
         return len(self.entries)
@@ -278,8 +276,7 @@ class EquilibriumTable(Result):
             **fields_of(self, "q_a", "flat"),
             "entries": [_entry_content(e) for e in self.entries],
             "box": {"lower": self.box[0], "upper": self.box[1]},
-            **fields_of(self, "starts", "method", "seed", "tolerance", "hessian_tolerance"),
-            **fields_of(self, "evaluations", "failed"),
+            **fields_of(self, *(k for k in _FROM_SEARCH if k != "box")),
         }
 
 

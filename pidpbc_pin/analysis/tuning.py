@@ -607,10 +607,8 @@ def _best(
     the objectives; ``start``: (pattern, x0) to start from. GainError when none is
     feasible (:func:`_infeasible`)."""
     best: tuple[float, _Objective, np.ndarray] | None = None
-    objs = []
-    for pattern in p.patterns:
-        obj = _Objective(p, pattern[0], pattern[1], mode)
-        objs.append(obj)
+    objs = [_Objective(p, *pattern, mode) for pattern in p.patterns]
+    for pattern, obj in zip(p.patterns, objs, strict=True):
         x, f = _search(obj, start[1] if start is not None and start[0] == pattern else None)
         if f < _INFEASIBLE and (best is None or f < best[0]):
             best = (f, obj, x)
@@ -711,9 +709,8 @@ def _rounded(p: _Problem, g: Gains) -> Gains:
     constraints, else to 6, else g itself."""
     for digits in (4, 6):
 
-        def r(x: GainValue, d: int = digits) -> GainValue:
-            out = np.vectorize(lambda v: float(f"{v:.{d}g}"))(np.asarray(x, dtype=float))
-            return float(out) if out.ndim == 0 else out
+        def r(x: GainValue, d: int = digits) -> GainValue:  # a 0-d result as NumPy's float
+            return np.vectorize(lambda v: float(f"{v:.{d}g}"), otypes=[float])(x)[()]
 
         try:
             h = g.replace(**{k: r(getattr(g, k)) for k in _GAIN_NAMES})
@@ -891,10 +888,9 @@ class _DomainSearch:
         gains are tried first); the objectives of a failed probe are kept in ``failed``."""
         self.probes += 1
         p = self.make(self.box(ext), probe=True, maxiter=PROBE_MAXITER, popsize=PROBE_POPSIZE)
-        objs = []
-        for pattern in sorted(p.patterns, key=lambda pat: self.hint is None or pat != self.hint[0]):
-            obj = _Objective(p, pattern[0], pattern[1], mode="feasibility")
-            objs.append(obj)
+        order = sorted(p.patterns, key=lambda pat: self.hint is None or pat != self.hint[0])
+        objs = [_Objective(p, *pattern, mode="feasibility") for pattern in order]
+        for pattern, obj in zip(order, objs, strict=True):
             if self.hint is not None and self.hint[0] == pattern:
                 obj(self.hint[1])
             if obj.found is None:
