@@ -1229,16 +1229,15 @@ def _limited_search(
 def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
     """The GainError for a torque limit that no gains keep anywhere useful: the limit and
     the torque the best gains need at rest at the domain's sample nearest q*."""
-    robot = p.robot
     lo, hi = p.bank_box
     scale = np.where(hi > lo, (hi - lo) / 2.0, 1.0)
     qs = p.bank.qs
     k = int(np.argmin(np.abs((qs - p.q_star) / scale).max(axis=1)))
-    tau = np.abs(p.controller(g).static_torque(qs[k], np.zeros(robot.n)))
+    tau = np.abs(p.controller(g).static_torque(qs[k], np.zeros(p.robot.n)))
     assert p.limit is not None
     return GainError(
         f"no gains keep the torque within the limit |tau| <= {_vec(p.limit)} [N]/[N m] "
-        f"anywhere useful on the domain {domain_text(robot.coordinate_names, p.bank_box)}: "
+        f"anywhere useful on the domain {domain_text(p.robot.coordinate_names, p.bank_box)}: "
         f"the best gains found ({_gains_repr(g)}) need |tau| = {_vec(tau)} at rest already "
         f"at the sample nearest q* (q = {_vec(qs[k])}), and no sample of the domain lies in "
         "the torque-limited region; raise the limit, or narrow the domain around q*"
