@@ -607,10 +607,8 @@ def _best(
     the objectives; ``start``: (pattern, x0) to start from. GainError when none is
     feasible (:func:`_infeasible`)."""
     best: tuple[float, _Objective, np.ndarray] | None = None
-    objs = []
-    for pattern in p.patterns:
-        obj = _Objective(p, pattern[0], pattern[1], mode)
-        objs.append(obj)
+    objs = [_Objective(p, *pattern, mode) for pattern in p.patterns]
+    for pattern, obj in zip(p.patterns, objs, strict=True):
         x, f = _search(obj, start[1] if start is not None and start[0] == pattern else None)
         if f < _INFEASIBLE and (best is None or f < best[0]):
             best = (f, obj, x)
@@ -711,9 +709,8 @@ def _rounded(p: _Problem, g: Gains) -> Gains:
     constraints, else to 6, else g itself."""
     for digits in (4, 6):
 
-        def r(x: GainValue, d: int = digits) -> GainValue:
-            out = np.vectorize(lambda v: float(f"{v:.{d}g}"))(np.asarray(x, dtype=float))
-            return float(out) if out.ndim == 0 else out
+        def r(x: GainValue, d: int = digits) -> GainValue:  # a 0-d result as NumPy's float
+            return np.vectorize(lambda v: float(f"{v:.{d}g}"), otypes=[float])(x)[()]
 
         try:
             h = g.replace(**{k: r(getattr(g, k)) for k in _GAIN_NAMES})
@@ -891,10 +888,9 @@ class _DomainSearch:
         gains are tried first); the objectives of a failed probe are kept in ``failed``."""
         self.probes += 1
         p = self.make(self.box(ext), probe=True, maxiter=PROBE_MAXITER, popsize=PROBE_POPSIZE)
-        objs = []
-        for pattern in sorted(p.patterns, key=lambda pat: self.hint is None or pat != self.hint[0]):
-            obj = _Objective(p, pattern[0], pattern[1], mode="feasibility")
-            objs.append(obj)
+        order = sorted(p.patterns, key=lambda pat: self.hint is None or pat != self.hint[0])
+        objs = [_Objective(p, *pattern, mode="feasibility") for pattern in order]
+        for pattern, obj in zip(order, objs, strict=True):
             if self.hint is not None and self.hint[0] == pattern:
                 obj(self.hint[1])
             if obj.found is None:
@@ -977,18 +973,12 @@ class _DomainSearch:
 _INTEGER_OPTIONS = (("maxiter", 1), ("popsize", 4), ("mix_evaluations", 1))
 
 
-def _options(
-    objective: object, lemma1: object, det_margin: object, *integers: object
-) -> dict[str, float] | None:
+def _options(objective: object, lemma1: object, *integers: object) -> dict[str, float] | None:
     """The options of :func:`tune_gains` checked (``integers``: those of
     :data:`_INTEGER_OPTIONS`, in order); the weights of a mixed objective (a mapping), or
     None for "decay" / "region"."""
     if not (isinstance(lemma1, (bool, np.bool_)) or (isinstance(lemma1, str) and lemma1 == "auto")):
         raise ConfigurationError(f"lemma1 must be 'auto', True or False, got {lemma1!r}")
-    if isinstance(det_margin, bool) or not (
-        isinstance(det_margin, (int, float)) and 0.0 < det_margin < 1.0
-    ):
-        raise ConfigurationError(f"det_margin must be a number in (0, 1), got {det_margin!r}")
     for (name, lo), val in zip(_INTEGER_OPTIONS, integers, strict=True):
         if isinstance(val, bool) or not isinstance(val, (int, np.integer)) or val < lo:
             raise ConfigurationError(f"{name} must be an integer >= {lo}, got {val!r}")
@@ -1164,7 +1154,8 @@ def tune_gains(
     if not isinstance(robot, Robot):
         raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
     samples, seed = validation.samples(samples), validation.seed(seed)
-    weights = _options(objective, lemma1, det_margin, maxiter, popsize, mix_evaluations)
+    det_margin = validation.tolerance(det_margin, "det_margin", DET_MARGIN)
+    weights = _options(objective, lemma1, maxiter, popsize, mix_evaluations)
     report = check_assumptions(robot, samples=64, seed=0)
     report.raise_if_not_in_class()
     any_gains = Gains(ke=1.0, ka=1.0, ku=2.0)  # q* resolved and checked as PIDPBC does
@@ -1174,7 +1165,6 @@ def tune_gains(
     limit = torque_limit(robot, torque_limits)
     sigma = _sign_of_keku(robot, q_eq)
     patterns, holds1, notes = _patterns(sigma, lemma1)
-    diag = bool(diagonal) and robot.m > 1
     label = "decay" if weights else str(objective)
     make = functools.partial(
         _Problem,
@@ -1184,8 +1174,8 @@ def tune_gains(
         report,
         samples=samples,
         seed=seed,
-        det_margin=float(det_margin),
-        diagonal=diag,
+        det_margin=det_margin,
+        diagonal=bool(diagonal) and robot.m > 1,
         objective=label,
         limit=limit,
         patterns=patterns,
@@ -1239,16 +1229,15 @@ def _limited_search(
 def _torque_infeasible(p: _Problem, g: Gains) -> GainError:
     """The GainError for a torque limit that no gains keep anywhere useful: the limit and
     the torque the best gains need at rest at the domain's sample nearest q*."""
-    robot = p.robot
     lo, hi = p.bank_box
     scale = np.where(hi > lo, (hi - lo) / 2.0, 1.0)
     qs = p.bank.qs
     k = int(np.argmin(np.abs((qs - p.q_star) / scale).max(axis=1)))
-    tau = np.abs(p.controller(g).static_torque(qs[k], np.zeros(robot.n)))
+    tau = np.abs(p.controller(g).static_torque(qs[k], np.zeros(p.robot.n)))
     assert p.limit is not None
     return GainError(
         f"no gains keep the torque within the limit |tau| <= {_vec(p.limit)} [N]/[N m] "
-        f"anywhere useful on the domain {domain_text(robot.coordinate_names, p.bank_box)}: "
+        f"anywhere useful on the domain {domain_text(p.robot.coordinate_names, p.bank_box)}: "
         f"the best gains found ({_gains_repr(g)}) need |tau| = {_vec(tau)} at rest already "
         f"at the sample nearest q* (q = {_vec(qs[k])}), and no sample of the domain lies in "
         "the torque-limited region; raise the limit, or narrow the domain around q*"
