@@ -224,12 +224,10 @@ def _scale_xml(xml: str, factor: float) -> str:
     def scale(match: re.Match[str]) -> str:
         return f'{match.group(1)}="{float(match.group(2)) * factor!r}"'
 
-    out = re.sub(r'(<mass\s+value)\s*=\s*"([^"]+)"', scale, xml)
+    def tag(match: re.Match[str]) -> str:  # a <mass value> or an <inertia i..>
+        return re.sub(r'\b(value|i[xyz]{2})\s*=\s*"([^"]+)"', scale, match.group(0))
 
-    def inertia(match: re.Match[str]) -> str:
-        return re.sub(r'\b(i[xyz]{2})\s*=\s*"([^"]+)"', scale, match.group(0))
-
-    return re.sub(r"<inertia\b[^>]*>", inertia, out)
+    return re.sub(r"<(?:mass|inertia)\b[^>]*>", tag, xml)
 
 
 def mismatched_plants(robot: Robot, error: float) -> list[tuple[str, Robot]]:
@@ -680,9 +678,8 @@ def compare(
             f"{len(names)}: {names}"
         )
     stages = len(controllers) * (3 if scenarios.grid is None else 4)
-    names_ = _labels(controllers, labels)
     with _progress.bar(progress, "compare", total=stages, unit="stage"):
-        return _run(list(controllers), scenarios, names_)
+        return _run(list(controllers), scenarios, _labels(controllers, labels))
 
 
 def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Comparison:
