@@ -144,10 +144,9 @@ class Linearization:
         """
         if self.invariant is None:
             return self
-        L = self.invariant
         z = np.array(self.invariant_states, dtype=int)
-        r = np.array([i for i in range(self.n_states) if i not in set(self.invariant_states)])
-        Lr = np.linalg.solve(L[:, z], L[:, r])
+        r = np.setdiff1d(np.arange(self.n_states), z)
+        Lr = np.linalg.solve(self.invariant[:, z], self.invariant[:, r])
         return replace(
             self,
             A=self.A[np.ix_(r, r)] - self.A[np.ix_(r, z)] @ Lr,
@@ -210,17 +209,15 @@ def plant_derivatives(
         robot.to_tangent(force),
     )
     Minv = robot.permute_matrix(symmetrize_upper(Minv))
-    dq = robot.permute_matrix(np.array(ddq_dq))
-    dv = robot.permute_matrix(np.array(ddq_dv))
+    dq, dv = (robot.permute_matrix(np.array(d)) for d in (ddq_dq, ddq_dv))
     return dq - Minv * robot.spring_stiffness[None, :], dv, Minv
 
 
 def state_names(robot: Robot, controller_states: Sequence[str] = ()) -> tuple[str, ...]:
     """(q names, ``<name>_dot``, then ``<state>_<actuated joint>`` per controller state)."""
-    names = list(robot.coordinate_names) + [f"{c}_dot" for c in robot.coordinate_names]
-    for z in controller_states:
-        names += [f"{z}_{j}" for j in robot.actuated_joints]
-    return tuple(names)
+    dots = [f"{c}_dot" for c in robot.coordinate_names]
+    extra = [f"{z}_{j}" for z in controller_states for j in robot.actuated_joints]
+    return (*robot.coordinate_names, *dots, *extra)
 
 
 def linearize(robot: Robot, q_star: ArrayLike, tau_star: ArrayLike | None = None) -> Linearization:

@@ -83,7 +83,7 @@ def _as_array(x: object, what: str, *shape: int | None) -> np.ndarray:
     try:
         arr = np.array(x, dtype=float)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise ConfigurationError(f"{what} must be an array of numbers, got {x!r:.80}") from exc
+        raise ConfigurationError(f"{what} must be a sequence of numbers, got {x!r:.80}") from exc
     fit = tuple(j if k is None else k for k, j in zip(shape, arr.shape, strict=False))
     if arr.ndim != len(shape) or arr.shape != fit:
         want = ", ".join("N" if k is None else str(k) for k in shape) + "," * (len(shape) == 1)
@@ -139,9 +139,11 @@ class BasinMap(Result):
                 f"BasinMap.controller must be a str (BasinMap is made by pp.basin_map), got "
                 f"{self.controller!r:.60}"
             )
-        q0 = _as_array(self.q0, "BasinMap.q0", None, None)
-        N, n = q0.shape
-        v0 = _as_array(self.v0, "BasinMap.v0", N, n)
+        N, n = _as_array(self.q0, "BasinMap.q0", None, None).shape
+        for key, shape in (("q0", (N, n)), ("v0", (N, n)), ("error", (N,)), ("q_star", (n,))):
+            arr = _as_array(getattr(self, key), f"BasinMap.{key}", *shape)
+            arr.setflags(write=False)
+            object.__setattr__(self, key, arr)
         for name in ("outcome", "status"):
             v = getattr(self, name)
             if not isinstance(v, (tuple, list)) or sum(isinstance(x, str) for x in v) != N:
@@ -152,13 +154,8 @@ class BasinMap(Result):
             raise ConfigurationError(
                 f"BasinMap.outcome has {bad[0]!r}; accepted: {', '.join(BASIN_OUTCOMES)}"
             )
-        err = _as_array(self.error, "BasinMap.error", N)
-        qs = _as_array(self.q_star, "BasinMap.q_star", n)
         for name in ("t_final", "tolerance"):
             validation.positive(f"BasinMap.{name}", getattr(self, name))
-        for key, arr in (("q_star", qs), ("q0", q0), ("v0", v0), ("error", err)):
-            arr.setflags(write=False)
-            object.__setattr__(self, key, arr)
 
     # ------------------------------------------------------------------ queries
     def __len__(self) -> int:
@@ -281,11 +278,8 @@ class BasinMap(Result):
 def _axis_values(name: str, values: object) -> np.ndarray:
     """One axis of a grid: a non-empty 1-D sequence of finite numbers (text, a dict or a
     scalar fail NumPy's conversion or the shape)."""
-    try:
-        arr = np.array(values, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        arr = np.full((), np.nan)  # refused below
-    if arr.ndim != 1 or arr.size < 1 or not np.all(np.isfinite(arr)):
+    arr = _as_array(values, f"grid[{name!r}]", None)
+    if arr.size < 1 or not np.all(np.isfinite(arr)):
         raise ConfigurationError(
             f"grid[{name!r}] must be a sequence of numbers [rad]/[m] (1-D, not empty, no "
             f"non-finite values), got {values!r:.80}"
@@ -330,12 +324,11 @@ def grid_states(
             f"{robot.n}) array of configurations, got {grid!r:.80}"
         )
     q0 = _as_array(grid, "grid", None, robot.n)
-    if not 1 <= q0.shape[0] <= MAX_GRID_POINTS:
+    if not (1 <= q0.shape[0] <= MAX_GRID_POINTS and np.all(np.isfinite(q0))):
         raise ConfigurationError(
-            f"grid has {q0.shape[0]} configurations; expected 1 to {MAX_GRID_POINTS}"
+            f"grid has {q0.shape[0]} configurations; expected 1 to {MAX_GRID_POINTS}, no "
+            "non-finite entries"
         )
-    if not np.all(np.isfinite(q0)):
-        raise ConfigurationError("grid has non-finite entries")
     return q0, (), ()
 
 
