@@ -42,6 +42,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import islice
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -109,11 +110,9 @@ class QuadraticLyapunov(Protocol):
 
     def lyapunov(self, q: ArrayLike, v: ArrayLike) -> float:
         """V at the state (q, v)."""
-        ...
 
     def lyapunov_rate(self, q: ArrayLike, v: ArrayLike) -> float:
         """dV/dt of the nonlinear closed loop at the state (q, v)."""
-        ...
 
 
 # ---------------------------------------------------------------------------- sample bank
@@ -264,7 +263,6 @@ def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
     finite one > 0 (``robot.effort_limits``), no limit elsewhere; ``None``: no limit; a
     number or (m,) numbers > 0 (``inf``: no limit on that coordinate).
     """
-    m = robot.m
     if torque_limits is None:
         return None
     if isinstance(torque_limits, str) and torque_limits == "urdf":
@@ -273,13 +271,13 @@ def torque_limit(robot: Robot, torque_limits: object) -> np.ndarray | None:
     else:
         try:
             arr = np.asarray(torque_limits, dtype=float)
-            lim = np.full(m, arr) if arr.ndim == 0 else arr.copy()
+            lim = np.full(robot.m, arr) if arr.ndim == 0 else arr.copy()
         except (TypeError, ValueError, OverflowError):
             lim = np.zeros(0)  # refused below
         text = isinstance(torque_limits, (str, bool, np.bool_, bytes))
-        if text or lim.shape != (m,) or not np.all(lim > 0):  # NaN fails too
+        if text or lim.shape != (robot.m,) or not np.all(lim > 0):  # NaN fails too
             raise ConfigurationError(
-                f"torque_limits must be 'urdf', None or {m} bound(s) > 0 [N] or [N m] (inf: "
+                f"torque_limits must be 'urdf', None or {robot.m} bound(s) > 0 [N] or [N m] (inf: "
                 f"none), got {torque_limits!r:.60}"
             )
     if not np.any(np.isfinite(lim)):
@@ -403,14 +401,11 @@ class RegionEstimate(Result):
         if self.empty:
             raise ConfigurationError("the certified region is empty: nothing to sample")
         assert self._draw is not None  # checked in __post_init__
-        states: list[tuple[np.ndarray, np.ndarray]] = []
         tries = 200 * count + 2000
-        for _ in range(tries):
-            got = self._draw(rng)
-            if got is not None and self.contains(*got):
-                states.append(got)
-                if len(states) == count:
-                    return np.array([q for q, _ in states]), np.array([v for _, v in states])
+        draws = (self._draw(rng) for _ in range(tries))  # drawn until count are inside
+        states = list(islice((x for x in draws if x is not None and self.contains(*x)), count))
+        if len(states) == count:
+            return np.array([q for q, _ in states]), np.array([v for _, v in states])
         raise ConfigurationError(
             f"could not draw {count} states in the region by rejection after {tries} tries "
             f"(it fills {self.fraction:.2%} of the domain); narrow the domain around q*"
@@ -558,11 +553,8 @@ def _refine_bad(lev: _PidpbcLevel, box: Box, q0: np.ndarray, which: str) -> np.n
         w = np.linalg.eigvalsh(ctrl.desired_inertia(q))
         return MD_TOLERANCE - float(w[0] / max(abs(w).max(), 1e-300))
 
-    bounds = list(zip(box[0], box[1], strict=True))
-    x = minimise(ctrl.desired_potential, q0, "SLSQP", bounds, cons)
-    if x is None:
-        return q0
-    q = np.clip(x, box[0], box[1])
+    x = minimise(ctrl.desired_potential, q0, "SLSQP", list(zip(*box, strict=True)), cons)
+    q = q0 if x is None else np.clip(x, *box)
     # SLSQP ends on the constraint's boundary up to rounding (1e-14 here and there)
     return q if cons(q) >= -1e-9 else q0
 
