@@ -189,8 +189,7 @@ class Rays:
         Hx = _finite(lambda x: lyapunov(x[:n], x[n:]), np.inf)
         if box is not None:  # the state of smallest H_d with sign tau_i >= b
             cons = _finite(lambda x: sign * torque(x[:n], x[n:])[i] - b, -1.0)
-            bounds = list(zip(box[0], box[1], strict=True)) + [(None, None)] * n
-            y = minimise(Hx, x, "SLSQP", bounds, cons)
+            y = minimise(Hx, x, "SLSQP", [*zip(*box, strict=True)] + [(None, None)] * n, cons)
             if y is not None:
                 y[:n] = np.clip(y[:n], box[0], box[1])
                 x = y if cons(y) >= -1e-9 * max(b, 1.0) and Hx(y) < Hx(x) else x

@@ -446,10 +446,9 @@ def _overshoot(traj: TrajectoryLike, q_star: np.ndarray) -> float:
     """Largest overshoot past q* of the coordinates displaced at t = 0 [%]."""
     d0 = traj.q[0] - q_star
     moved = np.abs(d0) > 1e-9
-    if not np.any(moved):
-        return 0.0
-    past = -(traj.q[:, moved] - q_star[moved]) * np.sign(d0[moved])
-    return float(100.0 * np.max(np.clip(past.max(axis=0), 0.0, None) / np.abs(d0[moved])))
+    # (q* - q)/d0 = -(q - q*) sign(d0)/|d0|: how far past q* per unit of initial displacement
+    past = (q_star[moved] - traj.q[:, moved]) / d0[moved]
+    return float(100.0 * np.max(past, initial=0.0))  # 0 when none moved or none went past
 
 
 def horizon(
