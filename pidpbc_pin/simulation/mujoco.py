@@ -113,8 +113,7 @@ def _floor_inertial(
     xx, xy, xz, yy, yz, zz = (float(inertia_el.get(k, "0")) for k in keys)
     tensor = [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]
     lam = float(np.linalg.eigvalsh(np.array(tensor))[0])
-    dm = max(min_mass - mass, 0.0)
-    di = max(min_inertia - lam, 0.0)
+    dm, di = max(min_mass - mass, 0.0), max(min_inertia - lam, 0.0)
     if dm == 0.0 and di == 0.0:
         return None
     mass_el.set("value", repr(mass + dm))
@@ -174,20 +173,18 @@ def _prepare_urdf(
         for j in root.iter("joint")
         if j.get("type", "fixed") != "fixed" and j.find("child") is not None
     }
-    adjusted = []
-    for link in root.iter("link"):
-        name = link.get("name", "?")
-        if name in moving:
-            added = _floor_inertial(link, min_mass, min_inertia)
-            if added is not None:
-                adjusted.append((name, *added))
+    adjusted = [
+        (link.get("name", "?"), *added)
+        for link in root.iter("link")
+        if link.get("name", "?") in moving
+        and (added := _floor_inertial(link, min_mass, min_inertia)) is not None
+    ]
     dropped = _drop_missing_meshes(root, robot, robot.source or robot.name)
     if not limits:  # unlimited joints, as Pinocchio's dynamics (and no MuJoCo range warnings)
         for lim in root.iter("limit"):
             lim.attrib.pop("lower", None)
             lim.attrib.pop("upper", None)
-    block = ET.fromstring(f"<mujoco>{_COMPILER}</mujoco>")
-    root.insert(0, block)
+    root.insert(0, ET.fromstring(f"<mujoco>{_COMPILER}</mujoco>"))
     return ET.tostring(root, encoding="unicode"), adjusted, dropped
 
 
@@ -253,7 +250,20 @@ class MujocoPlant:
             found = re.search(r"Element name '([^']*)'", msg)
             bad = found.group(1) if found else None
             raise URDFError(f"MuJoCo rejected the URDF: {msg}", robot.source, link=bad) from exc
-        self._map_joints()
+        ids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.coordinate_names]
+        for name, jid in zip(robot.coordinate_names, ids, strict=True):
+            if jid < 0:
+                raise URDFError(
+                    f"joint {name!r} is missing from the MuJoCo model", robot.source, joint=name
+                )
+        if m.nq != robot.n or m.nv != robot.n:
+            raise URDFError(
+                f"the MuJoCo model has nq = {m.nq}, nv = {m.nv}; the robot has n = {robot.n} "
+                f"one-DOF joints {robot.coordinate_names}",
+                robot.source,
+            )
+        self.qpos_index = np.array(m.jnt_qposadr[ids], dtype=np.intp)
+        self.dof_index = np.array(m.jnt_dofadr[ids], dtype=np.intp)
         m.opt.timestep = timestep
         m.opt.integrator = getattr(mujoco.mjtIntegrator, "mjINT_" + integrator.upper())
         m.opt.gravity[:] = np.asarray(robot.gravity, dtype=float)
@@ -273,24 +283,6 @@ class MujocoPlant:
         self.actuated_dof = self.dof_index[robot.s :]
         self._full = np.zeros((m.nv, m.nv))
         self.reset(np.zeros(robot.n))
-
-    def _map_joints(self) -> None:
-        """:attr:`qpos_index`, :attr:`dof_index` of the robot's coordinates in the model."""
-        mj, m, robot = self.mj, self.model, self.robot
-        ids = [mj.mj_name2id(m, mj.mjtObj.mjOBJ_JOINT, name) for name in robot.coordinate_names]
-        for name, jid in zip(robot.coordinate_names, ids, strict=True):
-            if jid < 0:
-                raise URDFError(
-                    f"joint {name!r} is missing from the MuJoCo model", robot.source, joint=name
-                )
-        if m.nq != robot.n or m.nv != robot.n:
-            raise URDFError(
-                f"the MuJoCo model has nq = {m.nq}, nv = {m.nv}; the robot has n = {robot.n} "
-                f"one-DOF joints {robot.coordinate_names}",
-                robot.source,
-            )
-        self.qpos_index = np.array(m.jnt_qposadr[ids], dtype=np.intp)
-        self.dof_index = np.array(m.jnt_dofadr[ids], dtype=np.intp)
 
     def __repr__(self) -> str:
         return (
@@ -367,9 +359,7 @@ class MujocoPlant:
 
     def _at(self, q: ArrayLike, v: ArrayLike | None, tau: ArrayLike | None = None) -> None:
         """The data at (q, v) under tau (default 0), checked, forward dynamics computed."""
-        q, v = self._state(q, v)
-        self.data.qpos[self.qpos_index] = q
-        self.data.qvel[self.dof_index] = v
+        self.data.qpos[self.qpos_index], self.data.qvel[self.dof_index] = self._state(q, v)
         self.set_torque(np.zeros(self.robot.m) if tau is None else self._torque(tau))
         self.mj.mj_forward(self.model, self.data)
 
@@ -377,16 +367,14 @@ class MujocoPlant:
         """MuJoCo's M(q) (n, n) in the paper's order (``mj_fullM``); changes ``data``."""
         self._at(q, None)
         self.mj.mj_fullM(self.model, self.data, self._full)
-        idx = self.dof_index
-        return self._full[np.ix_(idx, idx)].copy()
+        return self._full[np.ix_(self.dof_index, self.dof_index)]  # a copy
 
     def bias_forces(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """:math:`C(q,\\dot q)\\dot q + \\nabla V(q)` (n,): MuJoCo's ``qfrc_bias`` (Coriolis,
         centrifugal, gravity) minus its joint-spring force ``qfrc_spring`` (URDF damping, a
         separate force ``qfrc_damper``, is not part of it)."""
         self._at(q, v)
-        d = self.data
-        return (d.qfrc_bias - d.qfrc_spring)[self.dof_index].copy()
+        return (self.data.qfrc_bias - self.data.qfrc_spring)[self.dof_index]
 
     def forward_dynamics(self, q: ArrayLike, v: ArrayLike, tau: ArrayLike) -> FloatArray:
         """:math:`\\ddot q` (n,) with actuated forces tau (m,), MuJoCo's ``qacc``."""
@@ -430,8 +418,7 @@ class _MujocoRun:
         self.i = 0  # MuJoCo steps taken (those of the run and the partial ones of samples)
         self.qdd: list[FloatArray] = []
         p = loop.plant  # the engine's Plant: saturation and disturbance
-        self.d_fun = p.disturbance_function
-        self.d_const = p.disturbance_constant
+        self.d_fun, self.d_const = p.disturbance_function, p.disturbance_constant
         self.applied = np.zeros(loop.m)
         self.scratch = plant.mj.MjData(plant.model)  # where a sample inside a step is made
 
@@ -497,10 +484,9 @@ class _MujocoRun:
         ta, else one MuJoCo step of the partial length ts - ta from the step's start, made
         on a copy of ``d`` (``mj_copyData``), so that the run goes on from ``d`` as it was."""
         if ts != ta:
-            plant, d_ts = self.plant, self.scratch
-            plant.mj.mj_copyData(d_ts, plant.model, d)
-            self.steps(d_ts, ta, ts - ta)
-            d = d_ts
+            self.plant.mj.mj_copyData(self.scratch, self.plant.model, d)
+            d = self.scratch
+            self.steps(d, ta, ts - ta)
         self.read(d, ts, x)
         self.record(ts, x, d)
 
