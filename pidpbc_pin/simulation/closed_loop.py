@@ -492,14 +492,12 @@ def stop_message(loop: ClosedLoop, stop: Stop | None) -> tuple[str, str]:
             f"{name} reached {value:.4g}, {abs(value) / loop.scale0:.3g} of its initial value "
             f"{loop.margin0:.4g} (threshold {o.det_threshold:g}), {where}: {reason}"
         )
-    elif status == "diverged":
-        message = f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}"
-    elif status == "nan":
-        message = f"{detail} became NaN or inf {where}"
-    elif status == "integration_failed":
-        message = f"the integrator ({o.method}) failed: {detail} {where}"
     else:
-        message = f"{detail} {where}"
+        message = {
+            "diverged": f"the state diverged: max(|q|, |v|) reached {o.max_state_norm:g} {where}",
+            "nan": f"{detail} became NaN or inf {where}",
+            "integration_failed": f"the integrator ({o.method}) failed: {detail} {where}",
+        }.get(status, f"{detail} {where}")
     if stop.t_ok is not None:
         message += (
             f" (a trial point of the integrator; the trajectory ends at the last accepted "
