@@ -130,25 +130,24 @@ def _drop_missing_meshes(root: ET.Element, robot: Robot, source: str) -> list[tu
     dropped = []
     dirs = tuple(robot.package_dirs)
     for link in root.iter("link"):
-        for kind in ("visual", "collision"):
-            for elem in list(link.findall(kind)):
-                mesh = elem.find("geometry/mesh")
-                if mesh is None:
-                    continue
-                fname = mesh.get("filename", "")
-                path, refused = _meshes.resolve_mesh(fname, dirs, robot.max_mesh_bytes, source)
-                if path is not None and os.path.splitext(path)[1].lower() in _MESH_FORMATS:
-                    mesh.set("filename", path)
-                    continue
-                why = f"refused: {refused}" if refused else _UNREAD
-                link.remove(elem)
-                dropped.append((link.get("name", "?"), fname))
-                warnings.warn(
-                    f"link {dropped[-1][0]!r}: mesh {fname!r} {why}; its geometry is left out of "
-                    "the MuJoCo model (the dynamics do not depend on it)",
-                    MeshWarning,
-                    stacklevel=4,
-                )
+        for elem in [*link.findall("visual"), *link.findall("collision")]:
+            mesh = elem.find("geometry/mesh")
+            if mesh is None:
+                continue
+            fname = mesh.get("filename", "")
+            path, refused = _meshes.resolve_mesh(fname, dirs, robot.max_mesh_bytes, source)
+            if path is not None and os.path.splitext(path)[1].lower() in _MESH_FORMATS:
+                mesh.set("filename", path)
+                continue
+            why = f"refused: {refused}" if refused else _UNREAD
+            link.remove(elem)
+            dropped.append((link.get("name", "?"), fname))
+            warnings.warn(
+                f"link {dropped[-1][0]!r}: mesh {fname!r} {why}; its geometry is left out of "
+                "the MuJoCo model (the dynamics do not depend on it)",
+                MeshWarning,
+                stacklevel=4,
+            )
     return dropped
 
 
