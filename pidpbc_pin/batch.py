@@ -408,11 +408,9 @@ class BatchResult(Result):
             fin = ts[np.isfinite(ts)]
             settled = f"median {np.median(fin):.4g} s" if fin.size else "none settled"
             peak = np.array2string(np.max(self.peak_torque[ok], axis=0), precision=4)
+            error = f"median {np.median(e):.3g}, max {e.max():.3g}"
             rows += [
-                (
-                    "|final error| (reached t_final)",
-                    f"median {np.median(e):.3g}, max {e.max():.3g}",
-                ),
+                ("|final error| (reached t_final)", error),
                 ("settling time (reached t_final)", f"{settled}; {fin.size} of {ts.size} settle"),
                 ("peak |tau| (reached t_final)", peak),
             ]
@@ -812,13 +810,8 @@ def _plan(
         # bits from the one made in this process: drop it.
         if keywords.get("plant") is robot:
             del keywords["plant"]
-    return _Plan(
-        np.broadcast_to(q, (N, n)).copy(),
-        np.broadcast_to(v, (N, n)).copy(),
-        extras,
-        common,
-        _settling(settling),
-    )
+    # the states of the N runs: a single state (one row) repeated N times, N rows as they are
+    return _Plan(np.resize(q, (N, n)), np.resize(v, (N, n)), extras, common, _settling(settling))
 
 
 def _run_options(val: object, i: int, given: set[str]) -> Mapping[str, Any]:
@@ -841,7 +834,10 @@ def _run_options(val: object, i: int, given: set[str]) -> Mapping[str, Any]:
 
 
 #: The keywords of Trajectory.settling_time, with their defaults.
-_SETTLING = inspect.signature(Trajectory.settling_time)
+_SETTLING = {
+    k: p.default for k, p in inspect.signature(Trajectory.settling_time).parameters.items()
+}
+del _SETTLING["self"]
 
 
 def _settling(settling: Mapping[str, object] | None) -> Keywords:
@@ -853,28 +849,23 @@ def _settling(settling: Mapping[str, object] | None) -> Keywords:
             "settling must be a dict of Trajectory.settling_time keywords, got "
             f"{type(settling).__name__}"
         )
-    accepted = set(_SETTLING.parameters) - {"self"}
-    unknown = set(settling) - accepted
+    unknown = set(settling) - set(_SETTLING)
     if unknown:
         raise ConfigurationError(
             f"settling has {sorted(unknown)}; Trajectory.settling_time accepts "
-            + ", ".join(sorted(accepted))
+            + ", ".join(sorted(_SETTLING))
         )
-    full = _SETTLING.bind_partial(**settling)
-    full.apply_defaults()
-    kw = full.arguments
+    kw = {**_SETTLING, **settling}
     check_settling(kw["band"], kw["absolute"], kw["reference"], "settling ")
     return dict(settling)
 
 
-def _simulate_defaults() -> Keywords:
-    """simulate()'s arguments after (ctrl, q0, v0), with their defaults."""
-    params = inspect.signature(simulate).parameters.values()
-    return {
-        p.name: p.default
-        for p in params
-        if p.name not in _RESERVED and p.default is not inspect.Parameter.empty
-    }
+#: simulate()'s arguments after (ctrl, q0, v0), with their defaults.
+_SIMULATE_DEFAULTS = {
+    p.name: p.default
+    for p in inspect.signature(simulate).parameters.values()
+    if p.name not in _RESERVED and p.default is not inspect.Parameter.empty
+}
 
 
 def _keywords(common: Keywords, extra: Keywords) -> Keywords:
@@ -889,8 +880,7 @@ def _keywords(common: Keywords, extra: Keywords) -> Keywords:
         if key in DEPRECATED:
             kw = set_field(kw, key, value)
         elif key in GROUPS and isinstance(value, GROUPS[key]) and isinstance(group, GROUPS[key]):
-            mine = {key: value}
-            changed = {f: getattr(value, f) for f in DEPRECATED if field_given(mine, f)}
+            changed = {f: getattr(value, f) for f in DEPRECATED if field_given({key: value}, f)}
             kw[key] = replace(group, **changed)
         else:
             kw[key] = value
@@ -899,7 +889,7 @@ def _keywords(common: Keywords, extra: Keywords) -> Keywords:
 
 def _validate_run(ctrl: Controller, plan: _Plan, i: int, extra: Keywords) -> None:
     """simulate()'s own validation of run i's arguments (nothing is integrated)."""
-    kw = {**_simulate_defaults(), **_keywords(plan.common, extra)}
+    kw = {**_SIMULATE_DEFAULTS, **_keywords(plan.common, extra)}
     t_final, setpoints = kw.pop("t_final"), kw.pop("setpoints")
     make_options(ctrl, plan.q0s[i], plan.v0s[i], t_final, setpoints, kw)
 
@@ -924,16 +914,6 @@ def _validate_common(ctrl: Controller, plan: _Plan) -> None:
 
 
 # ---------------------------------------------------------------------------- backends
-def _progress_bar(show: bool | None, total: int, tasks: int) -> _progress.Bar | None:
-    """A tqdm bar counting runs, or None. ``None``: shown when stderr is a terminal and the
-    batch has more than one task."""
-    if show is None:
-        show = tasks > 1 and bool(getattr(sys.stderr, "isatty", lambda: False)())
-    if not validation.flag("progress", show):
-        return None
-    return _progress.make_bar("simulate_many", total, "run")
-
-
 #: Where the tasks' rows come from, as they come back (any order).
 _Source: TypeAlias = "Generator[_Rows, None, None]"
 
@@ -972,8 +952,7 @@ def _dask_rows(shipped: _Shipped, plan: _Plan, chunks: list[_Chunk], client: Cli
     # thread unpickles its own copy on its first task. Scattered data is not made again when
     # every worker holding it is lost: the scheduler forgets it and cancels the tasks that
     # need it. Those come back cancelled here, and are sent again with a new copy.
-    def ship() -> Any:
-        return client.scatter(shipped, broadcast=True, hash=False)
+    ship = functools.partial(client.scatter, shipped, broadcast=True, hash=False)
 
     def submit(remote: Any, chunk: _Chunk) -> Any:
         args = (remote, plan.common, chunk, plan.keep, plan.settling)
@@ -1211,10 +1190,12 @@ def simulate_many(
     def table(why: str = "") -> BatchResult:
         return _table(ctrl, plan, rows, why, elapsed=time.perf_counter() - t0, **how)
 
-    bar = _progress_bar(progress, plan.N, len(chunks))
+    if progress is None:  # shown when stderr is a terminal and the batch has more than one task
+        progress = len(chunks) > 1 and bool(getattr(sys.stderr, "isatty", lambda: False)())
+    shown = validation.flag("progress", progress)  # checked before the batch, not a fault of it
     t0 = time.perf_counter()
     try:
-        with _sigterm_exits():
+        with _sigterm_exits(), _progress.bar(shown, "simulate_many", plan.N, "run"):
             if shipped is None:  # one run a call, so that Ctrl-C keeps every run done before
                 run = functools.partial(_run_chunk, ctrl, plan.common)
                 results: _Source = (run([job], plan.keep, plan.settling) for job in jobs)
@@ -1228,8 +1209,7 @@ def simulate_many(
             with closing(results):
                 for part in results:
                     rows.append(part)
-                    if bar is not None:
-                        bar.update(len(part.run))
+                    _progress.advance(len(part.run))
     except KeyboardInterrupt as exc:
         why = "the batch was interrupted (KeyboardInterrupt) before this run came back"
         raise BatchInterrupted(table(why)) from exc
@@ -1240,18 +1220,9 @@ def simulate_many(
         if on_error == "keep":
             return partial
         raise BatchError(partial, reason) from exc
-    finally:
-        if bar is not None:
-            bar.close()
     result = table()
     _log.info(
-        "simulate_many: %d runs on %s (%d workers, %d runs a task) in %.2f s: %s",
-        plan.N,
-        kind,
-        workers,
-        size,
-        time.perf_counter() - t0,
-        result.counts(),
+        "simulate_many: %d runs %s in %.2f s: %s", plan.N, how, result.elapsed, result.counts()
     )
     return result
 
