@@ -483,9 +483,10 @@ class _MujocoRun:
         ta, else one MuJoCo step of the partial length ts - ta from the step's start, made
         on a copy of ``d`` (``mj_copyData``), so that the run goes on from ``d`` as it was."""
         if ts != ta:
-            self.plant.mj.mj_copyData(self.scratch, self.plant.model, d)
-            d = self.scratch
-            self.steps(d, ta, ts - ta)
+            plant, d_ts = self.plant, self.scratch
+            plant.mj.mj_copyData(d_ts, plant.model, d)
+            self.steps(d_ts, ta, ts - ta)
+            d = d_ts
         self.read(d, ts, x)
         self.record(ts, x, d)
 
