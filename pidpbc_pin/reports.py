@@ -323,21 +323,20 @@ def _fail(cls: str, field: str, expected: str, value: object) -> ConfigurationEr
     )
 
 
+def _tuple_of(value: object, kind: type) -> bool:
+    return isinstance(value, tuple) and all(isinstance(x, kind) for x in value)
+
+
 def check_fields(report: CheckReport) -> None:
     """The common fields of a report, or a ConfigurationError naming the first bad one."""
-    cls = type(report).__name__
-    results = report.results
-    if not isinstance(results, tuple) or not all(isinstance(r, AssumptionResult) for r in results):
-        raise _fail(cls, "results", "a tuple of AssumptionResult", results)
+    cls, names, dom = type(report).__name__, report.coordinate_names, report.domain
+    if not _tuple_of(report.results, AssumptionResult):
+        raise _fail(cls, "results", "a tuple of AssumptionResult", report.results)
     for name in ("samples", "seed"):
         validation.integer(f"{cls}({name}=...)", getattr(report, name))
-    names = report.coordinate_names
-    if not isinstance(names, tuple) or not all(isinstance(c, str) for c in names):
+    if not _tuple_of(names, str):
         raise _fail(cls, "coordinate_names", "a tuple of joint names (str)", names)
-    dom = report.domain
-    ok = isinstance(dom, tuple) and len(dom) == 2
-    ok = ok and all(isinstance(b, np.ndarray) and b.shape == (len(names),) for b in dom)
-    if not ok:
+    if not (_tuple_of(dom, np.ndarray) and [b.shape for b in dom] == [(len(names),)] * 2):
         raise _fail(cls, "domain", f"a pair (lower, upper) of arrays ({len(names)},)", dom)
     if not isinstance(report.robot_name, str):
         raise _fail(cls, "robot_name", "a str", report.robot_name)
@@ -444,13 +443,8 @@ class CheckReport(Result):
     def _repr_items(self) -> list[str]:
         key, value, _ = self._verdict()
         verdicts = " ".join(f"{r.name}={'yes' if r.holds else 'no'}" for r in self.results)
-        return [
-            repr(self.robot_name),
-            f"{key}={value}",
-            verdicts,
-            f"samples={self.samples}",
-            f"seed={self.seed}",
-        ]
+        seeded = f"samples={self.samples}, seed={self.seed}"
+        return [repr(self.robot_name), f"{key}={value}", verdicts, seeded]
 
     def _footer(self) -> list[str]:
         line = evidence_text(self.samples, self.seed, self.coordinate_names, self.domain, limit=6)
