@@ -278,8 +278,7 @@ def _parse_gains(text: str) -> Gains:
             values[key] = float(val)
         except ValueError as exc:
             raise _Usage(f"gain {key} = {val!r} is not a number") from exc
-    missing = [k for k in ("ke", "ka", "ku") if k not in values]
-    if missing:
+    if missing := [k for k in ("ke", "ka", "ku") if k not in values]:
         raise _Usage("--gains must give " + ", ".join(missing))
     return Gains(**values)
 
@@ -444,10 +443,8 @@ def _any_actuation(urdf: str, inertia_check: str) -> Robot:
 
 def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]] | None:
     """``J=LO:HI`` items -> {joint: (lo, hi)}."""
-    if not items:
-        return None
     out: dict[str, tuple[float, float]] = {}
-    for item in items:
+    for item in items or ():
         name, sep, rng = item.partition("=")
         lo, sep2, hi = rng.partition(":")
         if not (sep and sep2 and name):
@@ -458,7 +455,7 @@ def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]]
             out[name] = (float(lo), float(hi))
         except ValueError as exc:
             raise _Usage(f"--domain {item!r}: LO and HI must be numbers") from exc
-    return out
+    return out or None
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:

@@ -90,8 +90,7 @@ def _figure(width: float, height: float) -> Figure:
     """
     from matplotlib.figure import Figure
 
-    ipython = sys.modules.get("IPython")
-    shell = None if ipython is None else ipython.get_ipython()
+    shell = getattr(sys.modules.get("IPython"), "get_ipython", lambda: None)()
     if shell is not None and hasattr(shell, "kernel"):
         formatters = shell.display_formatter.formatters
         mimes = ("image/png", "image/svg+xml", "image/jpeg", "application/pdf")
@@ -147,10 +146,7 @@ class _Layout:
     kinds: tuple[str | None, ...]
     s: int
     m: int
-
-    @property
-    def n(self) -> int:
-        return self.s + self.m
+    n: int
 
     def symbol(self, i: int, base: str = "q") -> str:
         """TeX symbol of coordinate i: q_u, q_{u,2}, q_a... (``base`` may be ``\\dot q``)."""
@@ -216,7 +212,7 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
         raise ConfigurationError(f"{m} actuated of {n} coordinates: expected 0 < m < n")
     if len(names) != n:
         names = tuple(f"q{i}" for i in range(n))
-    return _Layout(names, kinds, n - m, m)
+    return _Layout(names, kinds, n - m, m, n)
 
 
 def _unit(layout: _Layout, i: int, angles: str, field: str) -> tuple[str, float]:
