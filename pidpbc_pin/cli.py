@@ -613,12 +613,11 @@ def _simulate_json(
     the fields of :class:`~pidpbc_pin.simulation.trajectory.Convergence` and its ``reason``),
     and the files written (JSON numbers; NaN and infinities as null)."""
     conv = traj.convergence()
-    names = traj.coordinate_names
     return jsonable(
         {
             "command": "simulate",
             "robot": traj.robot_name,
-            "coordinate_names": list(names),
+            "coordinate_names": traj.coordinate_names,
             "status": traj.status,
             "success": traj.success,
             "message": traj.message,
@@ -627,7 +626,7 @@ def _simulate_json(
             "t_final": t_final,
             "t_end": traj.t_end,
             "q_star": traj.q_star[-1],
-            "final_error": dict(zip(names, traj.final_error().tolist(), strict=True)),
+            "final_error": dict(zip(traj.coordinate_names, traj.final_error(), strict=True)),
             "settling_time": traj.segments()[-1].settling_time(reference="peak"),
             "settling_time_definition": "2 % of the peak error, last set point [s]",
             "files": [str(f) for f in files],

@@ -35,6 +35,7 @@ which fix the units) come from ``traj.controller.robot`` when it is there.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import sys
@@ -946,8 +947,7 @@ def _draw_basin(
         return
     xx, yy = np.meshgrid(*basin.values, indexing="ij")
     _scatter_outcomes(ax, basin.grid(), xx, yy, prefix=labels[0])
-    for j, other in enumerate(others):
-        colour = _OTHER_COLOURS[j % len(_OTHER_COLOURS)]
+    for colour, name, other in zip(itertools.cycle(_OTHER_COLOURS), labels[1:], others):
         ox, oy = np.meshgrid(*other.values, indexing="ij")
         z = other.converged.reshape(other.shape).astype(float)
         if 0.0 < z.mean() < 1.0:
@@ -955,7 +955,7 @@ def _draw_basin(
             what = "boundary of its converged points"
         else:
             what = "converged everywhere" if z.mean() == 1.0 else "converged nowhere"
-        label = f"{labels[j + 1]}: {what} ({other.fraction:.0%})"
+        label = f"{name}: {what} ({other.fraction:.0%})"
         ax.plot([], [], color=colour, lw=2.0, label=label)  # the legend's entry
     if region is not None:
         spans, inside = _region_slice(region, basin, resolution)
