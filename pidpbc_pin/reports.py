@@ -168,16 +168,16 @@ class Table:
         head = "".join(f"<th>{esc(h)}</th>" for h in self.head)
         out = ["<table>", f"<thead><tr>{head}", "</tr></thead>", "<tbody>"]
         for j, row in enumerate(self.rows):
-            cells = []
-            for i, c in enumerate(row):
-                attr = ""
-                if i == 0 and self.tips:
-                    attr = f" title='{esc(self.tips[j])}'"
-                elif i == self.verdict:  # holds: "yes"
-                    attr = f" style='color:{_COLOURS[c.lower() != 'yes']}'"
-                cells.append(f"<td{attr}>{esc(c)}</td>")
-            out.append("<tr>" + "".join(cells) + "</tr>")
+            cells = "".join(f"<td{self._attr(i, j, c)}>{esc(c)}</td>" for i, c in enumerate(row))
+            out.append(f"<tr>{cells}</tr>")
         return "\n".join([*out, "</tbody>", "</table>"])
+
+    def _attr(self, i: int, j: int, cell: str) -> str:
+        """The HTML attributes of cell ``i`` of row ``j``: the row's tooltip on its first
+        cell, a verdict's colour (holds: "yes") on the verdict column."""
+        if i == 0 and self.tips:
+            return f" title='{html.escape(self.tips[j])}'"
+        return f" style='color:{_COLOURS[cell.lower() != 'yes']}'" if i == self.verdict else ""
 
 
 class Result:
@@ -414,13 +414,10 @@ class CheckReport(Result):
 
     # ------------------------------------------------------------------ access
     def __getitem__(self, name: str) -> AssumptionResult:
-        for r in self.results:
-            if r.name == name:
-                return r
-        raise KeyError(
-            f"no {self._what} {name!r} in the report; checked: "
-            + ", ".join(r.name for r in self.results)
-        )
+        names = [r.name for r in self.results]
+        if name not in names:
+            raise KeyError(f"no {self._what} {name!r} in the report; checked: {', '.join(names)}")
+        return self.results[names.index(name)]
 
     def __iter__(self) -> Iterator[AssumptionResult]:
         return iter(self.results)
