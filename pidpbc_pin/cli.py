@@ -417,12 +417,11 @@ def _check_all_actuations(args: argparse.Namespace) -> int:
     """``check --all-actuations``: every admissible set of actuated joints."""
     if args.actuated:
         raise _Usage("--all-actuations tries every set of actuated joints: drop --actuated")
-    urdf = args.urdf
-    if os.path.exists(urdf) and not os.path.isfile(urdf):
-        raise _Usage(f"URDF file not found: {urdf!r} (a directory)")
-    base: Any = urdf
-    if args.inertia_check != INERTIA_CHECKS[0] and os.path.isfile(urdf):
-        base = _any_actuation(urdf, args.inertia_check)
+    base: Any = args.urdf  # a path or a bundled model's name, else a Robot loaded here
+    if os.path.exists(base) and not os.path.isfile(base):
+        raise _Usage(f"URDF file not found: {base!r} (a directory)")
+    if args.inertia_check != INERTIA_CHECKS[0] and os.path.isfile(base):
+        base = _any_actuation(base, args.inertia_check)
     table = find_actuations(
         base, max_actuated=args.max_actuated, samples=args.samples, seed=args.seed
     )

@@ -92,7 +92,7 @@ def _figure(width: float, height: float) -> Figure:
     from matplotlib.figure import Figure
 
     shell = getattr(sys.modules.get("IPython"), "get_ipython", lambda: None)()
-    if shell is not None and hasattr(shell, "kernel"):
+    if hasattr(shell, "kernel"):  # None outside IPython
         formatters = shell.display_formatter.formatters
         mimes = ("image/png", "image/svg+xml", "image/jpeg", "application/pdf")
         if not any(Figure in getattr(formatters.get(m), "type_printers", ()) for m in mimes):
