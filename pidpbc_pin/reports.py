@@ -99,20 +99,15 @@ def jsonable(x: object) -> Any:
     raise TypeError(f"cannot write a {type(x).__name__} as JSON: {x!r:.60}")
 
 
-def _box(domain: tuple[np.ndarray, np.ndarray] | None) -> dict[str, object] | None:
-    """A box (lower, upper) as ``{"lower": [...], "upper": [...]}``."""
-    if domain is None:
-        return None
-    bounds = zip(("lower", "upper"), domain, strict=True)
-    return {key: jsonable(np.asarray(b, dtype=float)) for key, b in bounds}
-
-
 def evidence(
     samples: int, seed: int, domain: tuple[np.ndarray, np.ndarray] | None
 ) -> dict[str, object]:
     """The :data:`EVIDENCE_KEYS` entries of ``to_dict`` for a result resting on ``samples``
-    seeded samples (seed ``seed``) of the box ``domain`` (lower, upper)."""
-    return {"samples": int(samples), "seed": int(seed), "domain": _box(domain)}
+    seeded samples (seed ``seed``) of the box ``domain`` (lower, upper), the box as
+    ``{"lower": [...], "upper": [...]}``."""
+    rows = None if domain is None else jsonable(np.asarray(domain, dtype=float))
+    box = None if rows is None else dict(zip(("lower", "upper"), rows, strict=True))
+    return {"samples": int(samples), "seed": int(seed), "domain": box}
 
 
 def domain_text(
@@ -154,10 +149,8 @@ class Table:
         k = len(self.head) - 1
         widths = [max([len(self.head[i]), *(len(r[i]) for r in self.rows)]) for i in range(k)]
 
-        def line(cells: Sequence[str]) -> str:
-            return "  ".join(
-                [*(f"{c:<{w}}" for c, w in zip(cells, widths, strict=False)), cells[k]]
-            )
+        def line(cells: Sequence[str]) -> str:  # the last column unpadded (width 0)
+            return "  ".join(f"{c:<{w}}" for c, w in zip(cells, [*widths, 0], strict=True))
 
         rule = ["-" * w for w in widths] + ["-" * len(self.head[k])]
         return [line(self.head), line(rule), *(line(r) for r in self.rows)]

@@ -287,8 +287,7 @@ def _items(
 
 def _switch_indices(traj: TrajectoryLike) -> IntArray:
     """Indices k such that the set point changes between samples k and k+1."""
-    q_star = _array(traj, "q_star", 2)
-    if q_star is None or q_star.shape[0] < 2:
+    if (q_star := _array(traj, "q_star", 2)) is None:  # fewer than 2 samples: none either
         return np.zeros(0, dtype=int)
     return np.flatnonzero(np.any(np.diff(q_star, axis=0) != 0.0, axis=1))
 
