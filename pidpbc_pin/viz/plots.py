@@ -78,7 +78,8 @@ __all__ = [
 
 _ANGULAR = {"revolute", "continuous"}
 _DEG = 180.0 / math.pi
-_QUANTITIES = ("positions", "velocities", "input", "lyapunov")
+#: The ``quantity`` of :func:`plot_sweep` ("all": the first three side by side).
+_QUANTITIES = ("positions", "velocities", "input", "lyapunov", "all")
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -604,10 +605,10 @@ def _plot(
     atol: float = 1e-9,
 ) -> Figure:
     """The function ``what`` (a one-quantity plot, or :func:`plot_sweep` of one quantity):
-    ``quantity`` (of :data:`_QUANTITIES`) of ``trajs`` on stacked axes, the caller's ``axes``
-    or those of a new Figure 7 in wide and ``margin`` + 1.8 in a row tall (n rows for the
-    positions or velocities, m + 1 for the input, 2 for the Lyapunov functions), then a
-    sweep's legend (:func:`_legend`) and the title."""
+    ``quantity`` (of :data:`_QUANTITIES`, not "all") of ``trajs`` on stacked axes, the
+    caller's ``axes`` or those of a new Figure 7 in wide and ``margin`` + 1.8 in a row tall
+    (n rows for the positions or velocities, m + 1 for the input, 2 for the Lyapunov
+    functions), then a sweep's legend (:func:`_legend`) and the title."""
     _check_angles(angles)
     items, layout = _items(trajs, labels, robot)
     if what == "plot_lyapunov" and not _lyapunov_series(items[0].traj):
@@ -791,10 +792,8 @@ def plot_sweep(
             quantity or unit, or ``axes`` of the wrong count.
     """
     _check_angles(angles)
-    if quantity not in (*_QUANTITIES, "all"):
-        raise ConfigurationError(
-            f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}"
-        )
+    if quantity not in _QUANTITIES:
+        raise ConfigurationError(f"quantity must be one of {_QUANTITIES}, got {quantity!r}")
     if quantity != "all":
         return _plot("plot_sweep", quantity, trajs, labels, robot, axes, title, 1.4, angles)
     items, layout = _items(trajs, labels, robot)
