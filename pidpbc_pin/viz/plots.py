@@ -93,7 +93,7 @@ def _figure(width: float, height: float) -> Figure:
     from matplotlib.figure import Figure
 
     shell = getattr(sys.modules.get("IPython"), "get_ipython", lambda: None)()
-    if hasattr(shell, "kernel"):  # None outside IPython
+    if shell is not None and hasattr(shell, "kernel"):
         formatters = shell.display_formatter.formatters
         mimes = ("image/png", "image/svg+xml", "image/jpeg", "application/pdf")
         if not any(Figure in getattr(formatters.get(m), "type_printers", ()) for m in mimes):
