@@ -278,8 +278,7 @@ def _parse_gains(text: str) -> Gains:
             values[key] = float(val)
         except ValueError as exc:
             raise _Usage(f"gain {key} = {val!r} is not a number") from exc
-    missing = [k for k in ("ke", "ka", "ku") if k not in values]
-    if missing:
+    if missing := [k for k in ("ke", "ka", "ku") if k not in values]:
         raise _Usage("--gains must give " + ", ".join(missing))
     return Gains(**values)
 
@@ -418,12 +417,11 @@ def _check_all_actuations(args: argparse.Namespace) -> int:
     """``check --all-actuations``: every admissible set of actuated joints."""
     if args.actuated:
         raise _Usage("--all-actuations tries every set of actuated joints: drop --actuated")
-    urdf = args.urdf
-    if os.path.exists(urdf) and not os.path.isfile(urdf):
-        raise _Usage(f"URDF file not found: {urdf!r} (a directory)")
-    base: Any = urdf
-    if args.inertia_check != INERTIA_CHECKS[0] and os.path.isfile(urdf):
-        base = _any_actuation(urdf, args.inertia_check)
+    base: Any = args.urdf  # a path or a bundled model's name, else a Robot loaded here
+    if os.path.exists(base) and not os.path.isfile(base):
+        raise _Usage(f"URDF file not found: {base!r} (a directory)")
+    if args.inertia_check != INERTIA_CHECKS[0] and os.path.isfile(base):
+        base = _any_actuation(base, args.inertia_check)
     table = find_actuations(
         base, max_actuated=args.max_actuated, samples=args.samples, seed=args.seed
     )
@@ -444,10 +442,8 @@ def _any_actuation(urdf: str, inertia_check: str) -> Robot:
 
 def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]] | None:
     """``J=LO:HI`` items -> {joint: (lo, hi)}."""
-    if not items:
-        return None
     out: dict[str, tuple[float, float]] = {}
-    for item in items:
+    for item in items or ():
         name, sep, rng = item.partition("=")
         lo, sep2, hi = rng.partition(":")
         if not (sep and sep2 and name):
@@ -458,7 +454,7 @@ def _parse_domain(items: Sequence[str] | None) -> dict[str, tuple[float, float]]
             out[name] = (float(lo), float(hi))
         except ValueError as exc:
             raise _Usage(f"--domain {item!r}: LO and HI must be numbers") from exc
-    return out
+    return out or None
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
@@ -616,12 +612,11 @@ def _simulate_json(
     the fields of :class:`~pidpbc_pin.simulation.trajectory.Convergence` and its ``reason``),
     and the files written (JSON numbers; NaN and infinities as null)."""
     conv = traj.convergence()
-    names = traj.coordinate_names
     return jsonable(
         {
             "command": "simulate",
             "robot": traj.robot_name,
-            "coordinate_names": list(names),
+            "coordinate_names": traj.coordinate_names,
             "status": traj.status,
             "success": traj.success,
             "message": traj.message,
@@ -630,7 +625,7 @@ def _simulate_json(
             "t_final": t_final,
             "t_end": traj.t_end,
             "q_star": traj.q_star[-1],
-            "final_error": dict(zip(names, traj.final_error().tolist(), strict=True)),
+            "final_error": dict(zip(traj.coordinate_names, traj.final_error(), strict=True)),
             "settling_time": traj.segments()[-1].settling_time(reference="peak"),
             "settling_time_definition": "2 % of the peak error, last set point [s]",
             "files": [str(f) for f in files],

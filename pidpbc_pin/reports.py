@@ -99,20 +99,15 @@ def jsonable(x: object) -> Any:
     raise TypeError(f"cannot write a {type(x).__name__} as JSON: {x!r:.60}")
 
 
-def _box(domain: tuple[np.ndarray, np.ndarray] | None) -> dict[str, object] | None:
-    """A box (lower, upper) as ``{"lower": [...], "upper": [...]}``."""
-    if domain is None:
-        return None
-    bounds = zip(("lower", "upper"), domain, strict=True)
-    return {key: jsonable(np.asarray(b, dtype=float)) for key, b in bounds}
-
-
 def evidence(
     samples: int, seed: int, domain: tuple[np.ndarray, np.ndarray] | None
 ) -> dict[str, object]:
     """The :data:`EVIDENCE_KEYS` entries of ``to_dict`` for a result resting on ``samples``
-    seeded samples (seed ``seed``) of the box ``domain`` (lower, upper)."""
-    return {"samples": int(samples), "seed": int(seed), "domain": _box(domain)}
+    seeded samples (seed ``seed``) of the box ``domain`` (lower, upper), the box as
+    ``{"lower": [...], "upper": [...]}``."""
+    rows = None if domain is None else jsonable(np.asarray(domain, dtype=float))
+    box = None if rows is None else dict(zip(("lower", "upper"), rows, strict=True))
+    return {"samples": int(samples), "seed": int(seed), "domain": box}
 
 
 def domain_text(
@@ -154,10 +149,8 @@ class Table:
         k = len(self.head) - 1
         widths = [max([len(self.head[i]), *(len(r[i]) for r in self.rows)]) for i in range(k)]
 
-        def line(cells: Sequence[str]) -> str:
-            return "  ".join(
-                [*(f"{c:<{w}}" for c, w in zip(cells, widths, strict=False)), cells[k]]
-            )
+        def line(cells: Sequence[str]) -> str:  # the last column unpadded (width 0)
+            return "  ".join(f"{c:<{w}}" for c, w in zip(cells, [*widths, 0], strict=True))
 
         rule = ["-" * w for w in widths] + ["-" * len(self.head[k])]
         return [line(self.head), line(rule), *(line(r) for r in self.rows)]
@@ -168,16 +161,16 @@ class Table:
         head = "".join(f"<th>{esc(h)}</th>" for h in self.head)
         out = ["<table>", f"<thead><tr>{head}", "</tr></thead>", "<tbody>"]
         for j, row in enumerate(self.rows):
-            cells = []
-            for i, c in enumerate(row):
-                attr = ""
-                if i == 0 and self.tips:
-                    attr = f" title='{esc(self.tips[j])}'"
-                elif i == self.verdict:  # holds: "yes"
-                    attr = f" style='color:{_COLOURS[c.lower() != 'yes']}'"
-                cells.append(f"<td{attr}>{esc(c)}</td>")
-            out.append("<tr>" + "".join(cells) + "</tr>")
+            cells = "".join(f"<td{self._attr(i, j, c)}>{esc(c)}</td>" for i, c in enumerate(row))
+            out.append(f"<tr>{cells}</tr>")
         return "\n".join([*out, "</tbody>", "</table>"])
+
+    def _attr(self, i: int, j: int, cell: str) -> str:
+        """The HTML attributes of cell ``i`` of row ``j``: the row's tooltip on its first
+        cell, a verdict's colour (holds: "yes") on the verdict column."""
+        if i == 0 and self.tips:
+            return f" title='{html.escape(self.tips[j])}'"
+        return f" style='color:{_COLOURS[cell.lower() != 'yes']}'" if i == self.verdict else ""
 
 
 class Result:
@@ -323,21 +316,20 @@ def _fail(cls: str, field: str, expected: str, value: object) -> ConfigurationEr
     )
 
 
+def _tuple_of(value: object, kind: type) -> bool:
+    return isinstance(value, tuple) and all(isinstance(x, kind) for x in value)
+
+
 def check_fields(report: CheckReport) -> None:
     """The common fields of a report, or a ConfigurationError naming the first bad one."""
-    cls = type(report).__name__
-    results = report.results
-    if not isinstance(results, tuple) or not all(isinstance(r, AssumptionResult) for r in results):
-        raise _fail(cls, "results", "a tuple of AssumptionResult", results)
+    cls, names, dom = type(report).__name__, report.coordinate_names, report.domain
+    if not _tuple_of(report.results, AssumptionResult):
+        raise _fail(cls, "results", "a tuple of AssumptionResult", report.results)
     for name in ("samples", "seed"):
         validation.integer(f"{cls}({name}=...)", getattr(report, name))
-    names = report.coordinate_names
-    if not isinstance(names, tuple) or not all(isinstance(c, str) for c in names):
+    if not _tuple_of(names, str):
         raise _fail(cls, "coordinate_names", "a tuple of joint names (str)", names)
-    dom = report.domain
-    ok = isinstance(dom, tuple) and len(dom) == 2
-    ok = ok and all(isinstance(b, np.ndarray) and b.shape == (len(names),) for b in dom)
-    if not ok:
+    if not (_tuple_of(dom, np.ndarray) and [b.shape for b in dom] == [(len(names),)] * 2):
         raise _fail(cls, "domain", f"a pair (lower, upper) of arrays ({len(names)},)", dom)
     if not isinstance(report.robot_name, str):
         raise _fail(cls, "robot_name", "a str", report.robot_name)
@@ -415,13 +407,10 @@ class CheckReport(Result):
 
     # ------------------------------------------------------------------ access
     def __getitem__(self, name: str) -> AssumptionResult:
-        for r in self.results:
-            if r.name == name:
-                return r
-        raise KeyError(
-            f"no {self._what} {name!r} in the report; checked: "
-            + ", ".join(r.name for r in self.results)
-        )
+        names = [r.name for r in self.results]
+        if name not in names:
+            raise KeyError(f"no {self._what} {name!r} in the report; checked: {', '.join(names)}")
+        return self.results[names.index(name)]
 
     def __iter__(self) -> Iterator[AssumptionResult]:
         return iter(self.results)
@@ -444,13 +433,8 @@ class CheckReport(Result):
     def _repr_items(self) -> list[str]:
         key, value, _ = self._verdict()
         verdicts = " ".join(f"{r.name}={'yes' if r.holds else 'no'}" for r in self.results)
-        return [
-            repr(self.robot_name),
-            f"{key}={value}",
-            verdicts,
-            f"samples={self.samples}",
-            f"seed={self.seed}",
-        ]
+        seeded = f"samples={self.samples}, seed={self.seed}"
+        return [repr(self.robot_name), f"{key}={value}", verdicts, seeded]
 
     def _footer(self) -> list[str]:
         line = evidence_text(self.samples, self.seed, self.coordinate_names, self.domain, limit=6)

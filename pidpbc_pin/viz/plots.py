@@ -35,6 +35,7 @@ which fix the units) come from ``traj.controller.robot`` when it is there.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import sys
@@ -77,7 +78,8 @@ __all__ = [
 
 _ANGULAR = {"revolute", "continuous"}
 _DEG = 180.0 / math.pi
-_QUANTITIES = ("positions", "velocities", "input", "lyapunov")
+#: The ``quantity`` of :func:`plot_sweep` ("all": the first three side by side).
+_QUANTITIES = ("positions", "velocities", "input", "lyapunov", "all")
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -90,8 +92,7 @@ def _figure(width: float, height: float) -> Figure:
     """
     from matplotlib.figure import Figure
 
-    ipython = sys.modules.get("IPython")
-    shell = None if ipython is None else ipython.get_ipython()
+    shell = getattr(sys.modules.get("IPython"), "get_ipython", lambda: None)()
     if shell is not None and hasattr(shell, "kernel"):
         formatters = shell.display_formatter.formatters
         mimes = ("image/png", "image/svg+xml", "image/jpeg", "application/pdf")
@@ -147,10 +148,7 @@ class _Layout:
     kinds: tuple[str | None, ...]
     s: int
     m: int
-
-    @property
-    def n(self) -> int:
-        return self.s + self.m
+    n: int
 
     def symbol(self, i: int, base: str = "q") -> str:
         """TeX symbol of coordinate i: q_u, q_{u,2}, q_a... (``base`` may be ``\\dot q``)."""
@@ -216,7 +214,7 @@ def _layout(traj: TrajectoryLike, robot: Robot | None = None) -> _Layout:
         raise ConfigurationError(f"{m} actuated of {n} coordinates: expected 0 < m < n")
     if len(names) != n:
         names = tuple(f"q{i}" for i in range(n))
-    return _Layout(names, kinds, n - m, m)
+    return _Layout(names, kinds, n - m, m, n)
 
 
 def _unit(layout: _Layout, i: int, angles: str, field: str) -> tuple[str, float]:
@@ -290,8 +288,7 @@ def _items(
 
 def _switch_indices(traj: TrajectoryLike) -> IntArray:
     """Indices k such that the set point changes between samples k and k+1."""
-    q_star = _array(traj, "q_star", 2)
-    if q_star is None or q_star.shape[0] < 2:
+    if (q_star := _array(traj, "q_star", 2)) is None:  # fewer than 2 samples: none either
         return np.zeros(0, dtype=int)
     return np.flatnonzero(np.any(np.diff(q_star, axis=0) != 0.0, axis=1))
 
@@ -608,10 +605,10 @@ def _plot(
     atol: float = 1e-9,
 ) -> Figure:
     """The function ``what`` (a one-quantity plot, or :func:`plot_sweep` of one quantity):
-    ``quantity`` (of :data:`_QUANTITIES`) of ``trajs`` on stacked axes, the caller's ``axes``
-    or those of a new Figure 7 in wide and ``margin`` + 1.8 in a row tall (n rows for the
-    positions or velocities, m + 1 for the input, 2 for the Lyapunov functions), then a
-    sweep's legend (:func:`_legend`) and the title."""
+    ``quantity`` (of :data:`_QUANTITIES`, not "all") of ``trajs`` on stacked axes, the
+    caller's ``axes`` or those of a new Figure 7 in wide and ``margin`` + 1.8 in a row tall
+    (n rows for the positions or velocities, m + 1 for the input, 2 for the Lyapunov
+    functions), then a sweep's legend (:func:`_legend`) and the title."""
     _check_angles(angles)
     items, layout = _items(trajs, labels, robot)
     if what == "plot_lyapunov" and not _lyapunov_series(items[0].traj):
@@ -795,10 +792,8 @@ def plot_sweep(
             quantity or unit, or ``axes`` of the wrong count.
     """
     _check_angles(angles)
-    if quantity not in (*_QUANTITIES, "all"):
-        raise ConfigurationError(
-            f"quantity must be one of {(*_QUANTITIES, 'all')}, got {quantity!r}"
-        )
+    if quantity not in _QUANTITIES:
+        raise ConfigurationError(f"quantity must be one of {_QUANTITIES}, got {quantity!r}")
     if quantity != "all":
         return _plot("plot_sweep", quantity, trajs, labels, robot, axes, title, 1.4, angles)
     items, layout = _items(trajs, labels, robot)
@@ -950,8 +945,7 @@ def _draw_basin(
         return
     xx, yy = np.meshgrid(*basin.values, indexing="ij")
     _scatter_outcomes(ax, basin.grid(), xx, yy, prefix=labels[0])
-    for j, other in enumerate(others):
-        colour = _OTHER_COLOURS[j % len(_OTHER_COLOURS)]
+    for colour, name, other in zip(itertools.cycle(_OTHER_COLOURS), labels[1:], others):
         ox, oy = np.meshgrid(*other.values, indexing="ij")
         z = other.converged.reshape(other.shape).astype(float)
         if 0.0 < z.mean() < 1.0:
@@ -959,7 +953,7 @@ def _draw_basin(
             what = "boundary of its converged points"
         else:
             what = "converged everywhere" if z.mean() == 1.0 else "converged nowhere"
-        label = f"{labels[j + 1]}: {what} ({other.fraction:.0%})"
+        label = f"{name}: {what} ({other.fraction:.0%})"
         ax.plot([], [], color=colour, lw=2.0, label=label)  # the legend's entry
     if region is not None:
         spans, inside = _region_slice(region, basin, resolution)
