@@ -127,6 +127,7 @@ _ROOT_START = re.compile(r"<robot\b")
 _ENTITY = re.compile(r"<!ENTITY\s+(%\s+)?([^\s>]+)\s+(SYSTEM|PUBLIC)?", re.S)
 _DECLARED_ENCODING = re.compile(rb"^\s*<\?xml\b[^>]*?\bencoding\s*=\s*[\"']([A-Za-z0-9._-]+)")
 _XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|anon)\b")
+_RUN_XACRO = "run xacro first (xacro in.urdf.xacro > out.urdf)"
 
 
 _PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
@@ -234,32 +235,26 @@ def _local(tag: str) -> tuple[str | None, str]:
 
 
 def _check_xacro(root: ET.Element, source: str) -> None:
-    for el in root.iter():
-        if not isinstance(el.tag, str):
-            continue
+    for el in root.iter():  # elements only: the parser keeps no comments
         ns, name = _local(el.tag)
         if ns and ns.rstrip("/#").endswith("xacro"):  # http://www.ros.org/wiki/xacro, ...
-            raise URDFError(
-                f"the file contains the xacro element <xacro:{name}>: it is a xacro "
-                "template, not a URDF; run xacro first (xacro in.urdf.xacro > out.urdf)",
-                source,
-            )
+            why = f"the file contains the xacro element <xacro:{name}>: it is a xacro template"
+            raise URDFError(f"{why}, not a URDF; {_RUN_XACRO}", source)
         values = [(f"attribute {k}={v!r}", v) for k, v in el.attrib.items()]
         for what, value in [*values, (f"the text {(el.text or '').strip()!r}", el.text or "")]:
             if _XACRO_SUBST.search(value):
-                raise URDFError(
-                    f"{what} of <{name}> is an unexpanded xacro expression; run xacro first "
-                    "(xacro in.urdf.xacro > out.urdf)",
-                    source,
-                )
+                why = f"{what} of <{name}> is an unexpanded xacro expression"
+                raise URDFError(f"{why}; {_RUN_XACRO}", source)
 
 
-def _check_entities(text: str, source: str) -> list[str]:
-    """Names of the internal entities the DOCTYPE declares; external ones (SYSTEM, PUBLIC:
-    another file's content) are a URDFError. Only the prolog (before ``<robot``) is read."""
-    prolog = _prolog(text)
+def _check_entities(text: str, source: str) -> list[str] | None:
+    """Names of the internal entities the DOCTYPE declares (``None``: no DOCTYPE); external
+    ones (SYSTEM, PUBLIC: another file's content) are a URDFError. Only the prolog (the text
+    before ``<robot``, where a DOCTYPE must stand) is read."""
+    root = _ROOT_START.search(text)
+    prolog = text[: root.start()] if root else text
     if not _DOCTYPE.search(prolog):
-        return []
+        return None
     names = []
     for match in _ENTITY.finditer(prolog):
         if match.group(3):
@@ -273,23 +268,14 @@ def _check_entities(text: str, source: str) -> list[str]:
     return names
 
 
-def _prolog(text: str) -> str:
-    """The text before the root element (where a DOCTYPE must stand)."""
-    root = _ROOT_START.search(text)
-    return text[: root.start()] if root else text
-
-
 def parse_xml(text: str, source: str) -> ET.Element:
     """The root element of an XML text, or a URDFError naming the cause."""
     try:
         return ET.fromstring(text)
     except ET.ParseError as exc:
         if "unbound prefix" in str(exc) and re.search(r"<xacro:", text):
-            raise URDFError(
-                "the file uses <xacro:...> elements: it is a xacro template, not a URDF; run "
-                "xacro first (xacro in.urdf.xacro > out.urdf)",
-                source,
-            ) from exc
+            why = "the file uses <xacro:...> elements: it is a xacro template, not a URDF"
+            raise URDFError(f"{why}; {_RUN_XACRO}", source) from exc
         if "amplification" in str(exc):
             raise URDFError(
                 f"the XML entities of the DOCTYPE expand far beyond the file's size (an entity "
@@ -343,7 +329,7 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     _open_limits(root, notes)
     # each change has its note; the parse expanded the entities, and Pinocchio's parser reads
     # no DTD (it would drop an <inertial> whose values are entities): it gets that document
-    changed = notes or _DOCTYPE.search(_prolog(body))
+    changed = notes or entities is not None
     return root, ET.tostring(root, encoding="unicode") if changed else body, notes
 
 
