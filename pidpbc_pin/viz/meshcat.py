@@ -526,13 +526,9 @@ def _samples(
     fps = number("fps", fps, low=0.0, open_low=True)
     rate = number("rate", rate, low=0.0, open_low=True)
     if traj is not None:
-        times = np.asarray(traj.t, dtype=float)
-        qs = np.asarray(traj.q, dtype=float)
-    else:
-        qs = np.zeros((1, robot.n)) if q is None else np.atleast_2d(np.asarray(q, dtype=float))
-        times = (
-            np.arange(len(qs)) / fps * rate if t is None else np.asarray(t, dtype=float).reshape(-1)
-        )
+        q, t = traj.q, traj.t
+    qs = np.zeros((1, robot.n)) if q is None else np.atleast_2d(np.asarray(q, dtype=float))
+    times = np.arange(len(qs)) / fps * rate if t is None else np.asarray(t, dtype=float).reshape(-1)
     if qs.ndim != 2 or qs.shape[1] != robot.n:
         raise ConfigurationError(f"configurations have shape {qs.shape}; expected (N, {robot.n})")
     if times.shape != (len(qs),):
