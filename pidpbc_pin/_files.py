@@ -99,6 +99,9 @@ MAX_NPZ_BYTES = 2**30
 #: Most members an ``.npz`` may hold (a trajectory writes fewer than 30).
 MAX_NPZ_MEMBERS = 256
 
+#: What reading a truncated or corrupt zip archive raises (besides TrajectoryFileError).
+_BROKEN_ARCHIVE = (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error)
+
 
 def clean_stale_temporaries(target: str, *, now: float | None = None) -> list[str]:
     """Remove the temporaries a killed write to ``target`` left beside it.
@@ -150,12 +153,10 @@ def _locked_temporary(folder: str, prefix: str, suffix: str) -> tuple[int, str]:
         fd, tmp = tempfile.mkstemp(dir=folder, prefix=prefix, suffix=suffix)
         if fcntl is None:  # pragma: no cover - Windows
             return fd, tmp
-        try:
+        with contextlib.suppress(OSError):
             fcntl.flock(fd, fcntl.LOCK_EX)
             if os.fstat(fd).st_ino == os.stat(tmp).st_ino:
                 return fd, tmp
-        except OSError:
-            pass
         os.close(fd)  # pragma: no cover - removed by a cleaner before it was locked
 
 
@@ -338,16 +339,10 @@ def atomic_write(
     """
     if mode not in _MODES:
         raise ConfigurationError(f"mode must be one of {_MODES}, got {mode!r}")
-    binary = mode == "wb"
+    text: dict[str, Any] = {} if mode == "wb" else {"encoding": encoding, "newline": newline}
     with _replacing(path, argument, create_parents, False) as (fd, name):
         try:  # the temporary through its locked descriptor, a device or FIFO by name
-            f = open(  # noqa: SIM115 - closed below
-                name if fd is None else fd,
-                mode,
-                encoding=None if binary else encoding,
-                newline=None if binary else newline,
-                closefd=fd is None,
-            )
+            f = open(name if fd is None else fd, mode, closefd=fd is None, **text)  # noqa: SIM115
         except OSError as exc:
             raise ConfigurationError(
                 f"{argument} = {name!r}: cannot open it for writing ({exc.strerror or exc})"
@@ -395,16 +390,7 @@ def check_npz_sizes(path: str, max_bytes: int, fail: Callable[[str], TrajectoryF
         TrajectoryFileError: built by ``fail(reason)`` for the first violation.
     """
     size = os.path.getsize(path)
-    errors = (
-        OSError,
-        ValueError,
-        EOFError,
-        SyntaxError,
-        zipfile.BadZipFile,
-        zlib.error,
-        NotImplementedError,
-        RuntimeError,
-    )
+    errors = (*_BROKEN_ARCHIVE, SyntaxError, NotImplementedError, RuntimeError)  # zipfile's too
     try:
         archive = zipfile.ZipFile(path)
     except errors as exc:
@@ -490,7 +476,7 @@ def read_npz(
         raise ConfigurationError(f"max_bytes must be a positive int, got {max_bytes!r}")
     fail = functools.partial(TrajectoryFileError, text)  # fail(reason): the error to raise
 
-    broken = (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error)
+    broken = (*_BROKEN_ARCHIVE, KeyError)
     if not os.path.isfile(text):
         raise fail("no such file" if not os.path.exists(text) else "not a file")
     with open(text, "rb") as f:
