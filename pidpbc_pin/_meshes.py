@@ -152,15 +152,11 @@ class MeshSandbox:
             _Refused: a candidate exists but none is allowed (outside the roots, not a
                 regular file, too large), or a URL scheme other than ``file://``.
         """
-        found: list[str] = []
-        for cand in self._candidates(name, base):
-            if not os.path.exists(cand):  # missing, or a dangling link: nothing to read
-                continue
-            real = os.path.realpath(cand)
-            found.append(real)
-            if _inside(real, self.roots):
-                self.check_file(real)
-                return real
+        # a missing candidate, or a dangling link, has nothing to read
+        found = [os.path.realpath(c) for c in self._candidates(name, base) if os.path.exists(c)]
+        for real in (r for r in found if _inside(r, self.roots)):  # the first one decides
+            self.check_file(real)
+            return real
         if not found:
             return None
         roots = ", ".join(self.roots) or "none: pass package_dirs=[...]"
@@ -430,11 +426,7 @@ class MeshFolder:
 
     def __init__(self) -> None:
         self.name = tempfile.mkdtemp(prefix="pidpbc-meshes-")
-        self._remove = weakref.finalize(self, shutil.rmtree, self.name, ignore_errors=True)
-
-    def cleanup(self) -> None:
-        """Remove the folder now."""
-        self._remove()
+        weakref.finalize(self, shutil.rmtree, self.name, ignore_errors=True)
 
 
 def resolve_mesh(
