@@ -130,7 +130,8 @@ _XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|
 _RUN_XACRO = "run xacro first (xacro in.urdf.xacro > out.urdf)"
 
 
-_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+#: The package's folder with a trailing separator: the prefix of its files' paths.
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__)) + os.sep
 
 
 def caller_stacklevel() -> int:
@@ -139,9 +140,7 @@ def caller_stacklevel() -> int:
     level = 1
     frame = inspect.currentframe()
     frame = frame.f_back if frame is not None else None  # the function about to warn
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(
-        _PACKAGE_DIR + os.sep
-    ):
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
         level += 1
         frame = frame.f_back
     return level
@@ -609,8 +608,7 @@ def _check_joint(
     jtype = joint.get("type", "")
     ends: list[str] = []
     for role in ("parent", "child"):
-        end = joint.find(role)
-        lname = end.get("link") if end is not None else None
+        lname = getattr(joint.find(role), "attrib", {}).get("link")
         if lname is None:
             raise bad(f"has no <{role} link=...>")
         ends.append(lname)
@@ -708,17 +706,14 @@ def pinocchio_messages(text: str) -> list[str]:
 
 def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
     """``pin.buildModelFromXML`` with urdfdom's messages captured: (model, messages)."""
-    error: Exception | None = None
-    with captured_stderr() as cap:
-        try:
+    try:
+        with captured_stderr() as cap:  # its text is in cap once the block is left
             model = pin.buildModelFromXML(xml)
-        except Exception as exc:  # Pinocchio/urdfdom raise RuntimeError or ValueError
-            error = exc
-    msgs = pinocchio_messages("".join(cap))
-    if error is not None:
-        why = "; ".join(msgs) if msgs else str(error)
-        raise URDFError(f"Pinocchio could not build the model: {why}", source) from error
-    return model, msgs
+    except Exception as exc:  # Pinocchio/urdfdom raise RuntimeError or ValueError
+        msgs = pinocchio_messages("".join(cap))
+        why = "; ".join(msgs) if msgs else str(exc)
+        raise URDFError(f"Pinocchio could not build the model: {why}", source) from exc
+    return model, pinocchio_messages("".join(cap))
 
 
 def _said(messages: Sequence[str]) -> str:
