@@ -265,8 +265,7 @@ class MeshSandbox:
             if copy is None:
                 with contextlib.suppress(ValueError):  # already gone with an outer element
                     parent.remove(init)
-                if _local(parent.tag) == "image" and parent in parents:
-                    with contextlib.suppress(ValueError):
+                    if _local(parent.tag) == "image" and parent in parents:
                         parents[parent].remove(parent)  # an image without its file
             else:
                 del init[:]  # a COLLADA 1.5 <ref>

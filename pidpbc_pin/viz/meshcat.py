@@ -399,11 +399,8 @@ def _motion_boxes(
             world = corners @ np.asarray(M.rotation).T + np.asarray(M.translation)
             (moving if g.parentJoint != 0 else static).append(world)
 
-    def bounds(points: list[FloatArray]) -> tuple[FloatArray, FloatArray] | None:
-        if not points:
-            return None
-        pts = np.concatenate(points)
-        return pts.min(axis=0), pts.max(axis=0)
+    def bounds(points: list[FloatArray]) -> tuple[FloatArray, FloatArray] | None:  # (K, 8, 3)
+        return (np.min(points, axis=(0, 1)), np.max(points, axis=(0, 1))) if points else None
 
     return bounds(moving), bounds(static)
 
