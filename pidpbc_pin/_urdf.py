@@ -292,8 +292,7 @@ def strip_default_namespace(root: ET.Element) -> str | None:
         return None
     prefix = "{" + ns + "}"
     for el in root.iter():
-        if isinstance(el.tag, str) and el.tag.startswith(prefix):
-            el.tag = el.tag[len(prefix) :]
+        el.tag = el.tag.removeprefix(prefix)
         for key in [k for k in el.attrib if k.startswith(prefix)]:
             el.attrib[key[len(prefix) :]] = el.attrib.pop(key)
     return ns
@@ -801,12 +800,11 @@ def check_model_joints(
         xyz, rpy = info.joint_origins[jname]
         want = frame.placement * pin.SE3(rpy_matrix(rpy), xyz)
         got = model.jointPlacements[jid]
-        same = (
+        if not (
             model.parents[jid] == frame.parentJoint
             and np.max(np.abs(got.translation - want.translation)) <= SAME_INERTIA_RTOL * scale
             and np.max(np.abs(got.rotation - want.rotation)) <= SAME_INERTIA_RTOL
-        )
-        if not same:
+        ):
             raise bad(
                 f"Pinocchio placed joint {jname!r} elsewhere than the file's checks read it: "
                 f"at {_vec(got.translation)} on the body of joint "
