@@ -136,8 +136,8 @@ class MeshSandbox:
     def _plain(self, name: str, base: str | None) -> list[str]:
         if name.startswith("package://"):
             return [os.path.join(d, name.removeprefix("package://")) for d in self.search]
-        if _SCHEME.match(name) and not re.match(r"^[a-zA-Z]:[\\/]", name):
-            raise _Refused(f"the URL scheme {_SCHEME.match(name).group(1)!r} is not read")  # type: ignore[union-attr]
+        if (scheme := _SCHEME.match(name)) and not re.match(r"^[a-zA-Z]:[\\/]", name):
+            raise _Refused(f"the URL scheme {scheme.group(1)!r} is not read")
         if os.path.isabs(name):
             return [name]
         if base is not None:
