@@ -136,8 +136,8 @@ class MeshSandbox:
     def _plain(self, name: str, base: str | None) -> list[str]:
         if name.startswith("package://"):
             return [os.path.join(d, name.removeprefix("package://")) for d in self.search]
-        if _SCHEME.match(name) and not re.match(r"^[a-zA-Z]:[\\/]", name):
-            raise _Refused(f"the URL scheme {_SCHEME.match(name).group(1)!r} is not read")  # type: ignore[union-attr]
+        if (scheme := _SCHEME.match(name)) and not re.match(r"^[a-zA-Z]:[\\/]", name):
+            raise _Refused(f"the URL scheme {scheme.group(1)!r} is not read")
         if os.path.isabs(name):
             return [name]
         if base is not None:
@@ -152,15 +152,11 @@ class MeshSandbox:
             _Refused: a candidate exists but none is allowed (outside the roots, not a
                 regular file, too large), or a URL scheme other than ``file://``.
         """
-        found: list[str] = []
-        for cand in self._candidates(name, base):
-            if not os.path.exists(cand):  # missing, or a dangling link: nothing to read
-                continue
-            real = os.path.realpath(cand)
-            found.append(real)
-            if _inside(real, self.roots):
-                self.check_file(real)
-                return real
+        # a missing candidate, or a dangling link, has nothing to read
+        found = [os.path.realpath(c) for c in self._candidates(name, base) if os.path.exists(c)]
+        for real in (r for r in found if _inside(r, self.roots)):  # the first one decides
+            self.check_file(real)
+            return real
         if not found:
             return None
         roots = ", ".join(self.roots) or "none: pass package_dirs=[...]"
@@ -269,8 +265,7 @@ class MeshSandbox:
             if copy is None:
                 with contextlib.suppress(ValueError):  # already gone with an outer element
                     parent.remove(init)
-                if _local(parent.tag) == "image" and parent in parents:
-                    with contextlib.suppress(ValueError):
+                    if _local(parent.tag) == "image" and parent in parents:
                         parents[parent].remove(parent)  # an image without its file
             else:
                 del init[:]  # a COLLADA 1.5 <ref>
@@ -430,11 +425,7 @@ class MeshFolder:
 
     def __init__(self) -> None:
         self.name = tempfile.mkdtemp(prefix="pidpbc-meshes-")
-        self._remove = weakref.finalize(self, shutil.rmtree, self.name, ignore_errors=True)
-
-    def cleanup(self) -> None:
-        """Remove the folder now."""
-        self._remove()
+        weakref.finalize(self, shutil.rmtree, self.name, ignore_errors=True)
 
 
 def resolve_mesh(

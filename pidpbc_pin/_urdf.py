@@ -127,9 +127,11 @@ _ROOT_START = re.compile(r"<robot\b")
 _ENTITY = re.compile(r"<!ENTITY\s+(%\s+)?([^\s>]+)\s+(SYSTEM|PUBLIC)?", re.S)
 _DECLARED_ENCODING = re.compile(rb"^\s*<\?xml\b[^>]*?\bencoding\s*=\s*[\"']([A-Za-z0-9._-]+)")
 _XACRO_SUBST = re.compile(r"\$\{[^}]*\}|\$\((?:find|arg|env|optenv|eval|dirname|anon)\b")
+_RUN_XACRO = "run xacro first (xacro in.urdf.xacro > out.urdf)"
 
 
-_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__))
+#: The package's folder with a trailing separator: the prefix of its files' paths.
+_PACKAGE_DIR = os.path.dirname(os.path.abspath(__file__)) + os.sep
 
 
 def caller_stacklevel() -> int:
@@ -138,9 +140,7 @@ def caller_stacklevel() -> int:
     level = 1
     frame = inspect.currentframe()
     frame = frame.f_back if frame is not None else None  # the function about to warn
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(
-        _PACKAGE_DIR + os.sep
-    ):
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
         level += 1
         frame = frame.f_back
     return level
@@ -234,32 +234,26 @@ def _local(tag: str) -> tuple[str | None, str]:
 
 
 def _check_xacro(root: ET.Element, source: str) -> None:
-    for el in root.iter():
-        if not isinstance(el.tag, str):
-            continue
+    for el in root.iter():  # elements only: the parser keeps no comments
         ns, name = _local(el.tag)
         if ns and ns.rstrip("/#").endswith("xacro"):  # http://www.ros.org/wiki/xacro, ...
-            raise URDFError(
-                f"the file contains the xacro element <xacro:{name}>: it is a xacro "
-                "template, not a URDF; run xacro first (xacro in.urdf.xacro > out.urdf)",
-                source,
-            )
+            why = f"the file contains the xacro element <xacro:{name}>: it is a xacro template"
+            raise URDFError(f"{why}, not a URDF; {_RUN_XACRO}", source)
         values = [(f"attribute {k}={v!r}", v) for k, v in el.attrib.items()]
         for what, value in [*values, (f"the text {(el.text or '').strip()!r}", el.text or "")]:
             if _XACRO_SUBST.search(value):
-                raise URDFError(
-                    f"{what} of <{name}> is an unexpanded xacro expression; run xacro first "
-                    "(xacro in.urdf.xacro > out.urdf)",
-                    source,
-                )
+                why = f"{what} of <{name}> is an unexpanded xacro expression"
+                raise URDFError(f"{why}; {_RUN_XACRO}", source)
 
 
-def _check_entities(text: str, source: str) -> list[str]:
-    """Names of the internal entities the DOCTYPE declares; external ones (SYSTEM, PUBLIC:
-    another file's content) are a URDFError. Only the prolog (before ``<robot``) is read."""
-    prolog = _prolog(text)
+def _check_entities(text: str, source: str) -> list[str] | None:
+    """Names of the internal entities the DOCTYPE declares (``None``: no DOCTYPE); external
+    ones (SYSTEM, PUBLIC: another file's content) are a URDFError. Only the prolog (the text
+    before ``<robot``, where a DOCTYPE must stand) is read."""
+    root = _ROOT_START.search(text)
+    prolog = text[: root.start()] if root else text
     if not _DOCTYPE.search(prolog):
-        return []
+        return None
     names = []
     for match in _ENTITY.finditer(prolog):
         if match.group(3):
@@ -273,23 +267,14 @@ def _check_entities(text: str, source: str) -> list[str]:
     return names
 
 
-def _prolog(text: str) -> str:
-    """The text before the root element (where a DOCTYPE must stand)."""
-    root = _ROOT_START.search(text)
-    return text[: root.start()] if root else text
-
-
 def parse_xml(text: str, source: str) -> ET.Element:
     """The root element of an XML text, or a URDFError naming the cause."""
     try:
         return ET.fromstring(text)
     except ET.ParseError as exc:
         if "unbound prefix" in str(exc) and re.search(r"<xacro:", text):
-            raise URDFError(
-                "the file uses <xacro:...> elements: it is a xacro template, not a URDF; run "
-                "xacro first (xacro in.urdf.xacro > out.urdf)",
-                source,
-            ) from exc
+            why = "the file uses <xacro:...> elements: it is a xacro template, not a URDF"
+            raise URDFError(f"{why}; {_RUN_XACRO}", source) from exc
         if "amplification" in str(exc):
             raise URDFError(
                 f"the XML entities of the DOCTYPE expand far beyond the file's size (an entity "
@@ -307,8 +292,7 @@ def strip_default_namespace(root: ET.Element) -> str | None:
         return None
     prefix = "{" + ns + "}"
     for el in root.iter():
-        if isinstance(el.tag, str) and el.tag.startswith(prefix):
-            el.tag = el.tag[len(prefix) :]
+        el.tag = el.tag.removeprefix(prefix)
         for key in [k for k in el.attrib if k.startswith(prefix)]:
             el.attrib[key[len(prefix) :]] = el.attrib.pop(key)
     return ns
@@ -343,7 +327,7 @@ def normalise(text: str, source: str) -> tuple[ET.Element, str, list[str]]:
     _open_limits(root, notes)
     # each change has its note; the parse expanded the entities, and Pinocchio's parser reads
     # no DTD (it would drop an <inertial> whose values are entities): it gets that document
-    changed = notes or _DOCTYPE.search(_prolog(body))
+    changed = notes or entities is not None
     return root, ET.tostring(root, encoding="unicode") if changed else body, notes
 
 
@@ -623,8 +607,7 @@ def _check_joint(
     jtype = joint.get("type", "")
     ends: list[str] = []
     for role in ("parent", "child"):
-        end = joint.find(role)
-        lname = end.get("link") if end is not None else None
+        lname = getattr(joint.find(role), "attrib", {}).get("link")
         if lname is None:
             raise bad(f"has no <{role} link=...>")
         ends.append(lname)
@@ -722,17 +705,14 @@ def pinocchio_messages(text: str) -> list[str]:
 
 def build_model(xml: str, source: str) -> tuple[pin.Model, list[str]]:
     """``pin.buildModelFromXML`` with urdfdom's messages captured: (model, messages)."""
-    error: Exception | None = None
-    with captured_stderr() as cap:
-        try:
+    try:
+        with captured_stderr() as cap:  # its text is in cap once the block is left
             model = pin.buildModelFromXML(xml)
-        except Exception as exc:  # Pinocchio/urdfdom raise RuntimeError or ValueError
-            error = exc
-    msgs = pinocchio_messages("".join(cap))
-    if error is not None:
-        why = "; ".join(msgs) if msgs else str(error)
-        raise URDFError(f"Pinocchio could not build the model: {why}", source) from error
-    return model, msgs
+    except Exception as exc:  # Pinocchio/urdfdom raise RuntimeError or ValueError
+        msgs = pinocchio_messages("".join(cap))
+        why = "; ".join(msgs) if msgs else str(exc)
+        raise URDFError(f"Pinocchio could not build the model: {why}", source) from exc
+    return model, pinocchio_messages("".join(cap))
 
 
 def _said(messages: Sequence[str]) -> str:
@@ -820,12 +800,11 @@ def check_model_joints(
         xyz, rpy = info.joint_origins[jname]
         want = frame.placement * pin.SE3(rpy_matrix(rpy), xyz)
         got = model.jointPlacements[jid]
-        same = (
+        if not (
             model.parents[jid] == frame.parentJoint
             and np.max(np.abs(got.translation - want.translation)) <= SAME_INERTIA_RTOL * scale
             and np.max(np.abs(got.rotation - want.rotation)) <= SAME_INERTIA_RTOL
-        )
-        if not same:
+        ):
             raise bad(
                 f"Pinocchio placed joint {jname!r} elsewhere than the file's checks read it: "
                 f"at {_vec(got.translation)} on the body of joint "
