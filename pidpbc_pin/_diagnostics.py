@@ -119,10 +119,8 @@ class SignalBatch:
             self._C = _stack(_calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
 
     def _spring(self) -> np.ndarray:
-        robot = self.ctrl.robot
-        if not robot.has_springs:
-            return np.zeros((self.N, robot.n))
-        return (self.q - robot.spring_rest) * robot.spring_stiffness
+        """The springs' k (q - q_0) (N, n), paper order (zeros without springs)."""
+        return self.ctrl.robot.spring_force(self.q)
 
     def _grad_v(self) -> np.ndarray:
         """grad V(q) (N, n), paper order (gravity and springs)."""
@@ -221,8 +219,7 @@ class SignalBatch:
         qdd = out[5] + np.einsum("nij,nj->ni", out[4], force)
         if extra is not None:
             assert self._M is not None
-            idx = self.ctrl.robot.velocity_index
-            M = symmetrize_upper(self._M)[:, idx][:, :, idx]
+            M = self.ctrl.robot.permute_matrix(symmetrize_upper(self._M))
             qdd = qdd + np.linalg.solve(M, extra[..., None])[..., 0]
         return qdd
 

@@ -542,9 +542,10 @@ class Robot:
         return x if self._identity_order else x[self.velocity_index]
 
     def permute_matrix(self, mat: FloatArray) -> FloatArray:
-        """A matrix (n, n) from Pinocchio's velocity order to the paper's, rows and columns."""
+        """A matrix (n, n), or a stack (N, n, n), from Pinocchio's velocity order to the
+        paper's, rows and columns."""
         i = self.velocity_index
-        return mat if self._identity_order else mat[np.ix_(i, i)]
+        return mat if self._identity_order else mat[..., i, :][..., i]
 
     def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
@@ -556,8 +557,7 @@ class Robot:
         Implements :math:`q_{pin} = \\mathrm{integrate}(\\mathrm{neutral}, q)`, so a continuous
         joint's angle becomes ``(cos, sin)``.
         """
-        q = self.check_vector(q)
-        return self.configuration_unchecked(q)
+        return self.configuration_unchecked(self.check_vector(q))
 
     def configuration_unchecked(self, q: FloatArray) -> FloatArray:
         """:meth:`configuration` of a finite float64 vector (n,) (not checked: the hot path
@@ -635,8 +635,7 @@ class Robot:
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """Inertia matrix M(q), (n, n), from ``pin.crba`` (eq. (1) [lagr], (3) [Mblocks])."""
-        q = self.check_vector(q)
-        return self._mass_matrix(self.configuration_unchecked(q))
+        return self._mass_matrix(self.configuration(q))
 
     def mass_matrices(self, qs: ArrayLike) -> FloatArray:
         """M(q) at every row of ``qs`` (N, n) -> (N, n, n): one ``pin.crba`` a row
@@ -645,9 +644,7 @@ class Robot:
         qs = np.ascontiguousarray(validation.vector("qs", qs, self.n, ndim=2))
         rows = list(self.configurations(qs))
         U = _mapped.stack(_mapped.crba_calls(self.model, self.data, rows), qs.shape + (self.n,))
-        M = symmetrize_upper(U)
-        i = self.velocity_index
-        return M if self._identity_order else M[:, i][:, :, i]
+        return self.permute_matrix(symmetrize_upper(U))
 
     def _mass_matrix(self, qp: FloatArray) -> FloatArray:
         return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
@@ -660,8 +657,7 @@ class Robot:
 
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """Coriolis matrix C(q, v) from Christoffel symbols (``pin.computeCoriolisMatrix``)."""
-        q = self.check_vector(q)
-        return self._coriolis(self.configuration_unchecked(q), self.check_vector(v, "v"))
+        return self._coriolis(self.configuration(q), self.check_vector(v, "v"))
 
     def _coriolis(self, qp: FloatArray, v: FloatArray) -> FloatArray:
         C = pin.computeCoriolisMatrix(self.model, self.data, qp, self.to_tangent(v))
@@ -723,8 +719,7 @@ class Robot:
 
     def potential_hessian(self, q: ArrayLike) -> FloatArray:
         """Hessian of V(q), (n, n), from ``pin.computeGeneralizedGravityDerivatives``."""
-        q = self.check_vector(q)
-        qp = self.configuration_unchecked(q)
+        qp = self.configuration(q)
         H = pin.computeGeneralizedGravityDerivatives(self.model, self.data, qp)
         # np.diag(k) is all zeros without springs
         return self.permute_matrix(np.array(H)) + np.diag(self.spring_stiffness)
@@ -735,8 +730,7 @@ class Robot:
         Analytical: column j of M is the RNEA torque at zero velocity and gravity with
         acceleration e_j, so ``pin.computeRNEADerivatives(q, 0, e_j)`` gives d(M e_j)/dq.
         """
-        q = self.check_vector(q)
-        qp = self.configuration_unchecked(q)
+        qp = self.configuration(q)
         n = self.n
         D = np.empty((n, n, n))  # Pinocchio's order first, reordered once at the end
         zero = np.zeros(n)
@@ -750,9 +744,7 @@ class Robot:
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
         tau = self.check_vector(np.atleast_1d(tau), "tau", self.m)
-        full = np.zeros(self.n)
-        full[self.s :] = tau
-        return self.generalized_forward_dynamics(q, v, full)
+        return self.generalized_forward_dynamics(q, v, np.concatenate([np.zeros(self.s), tau]))
 
     def generalized_forward_dynamics(
         self, q: FloatArray, v: FloatArray, gen_force: FloatArray
