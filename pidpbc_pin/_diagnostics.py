@@ -140,10 +140,8 @@ class SignalBatch:
         self._pinocchio_pass(with_c)
         ctrl = self.ctrl
         robot = ctrl.robot
-        if at_law or ctrl.form == "integrator":
-            Z1, self._out_law = self.law_z1(), True
-        else:
-            Z1, self._out_law = np.zeros((self.N, robot.m)), False
+        self._out_law = at_law or ctrl.form == "integrator"
+        Z1 = self.law_z1() if self._out_law else np.zeros((self.N, robot.m))
         N, n, m = self.N, robot.n, robot.m
         out = law.evaluate_outputs(N, n, m)
         C = self._C if with_c else np.zeros((1, n, n))

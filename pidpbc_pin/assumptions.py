@@ -663,8 +663,7 @@ def _a4(
 
 def _scaled_mau(robot: Robot, q: FloatArray, ell: FloatArray) -> FloatArray:
     s = robot.s
-    M = robot.mass_matrix(q)
-    return M[s:, :s] * (ell[s:, None] * ell[None, :s])
+    return robot.mass_blocks(q)[1] * np.outer(ell[s:], ell[:s])
 
 
 def _locate_rank_drop(robot: Robot, qa: FloatArray, qb: FloatArray, ell: FloatArray) -> FloatArray:

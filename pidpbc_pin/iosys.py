@@ -158,8 +158,7 @@ def closed_loop_iosystem(
         ctrl_sys = to_iosystem(name="controller")
     else:
         ctrl_sys = controller_iosystem(ctrl, states=states, name="controller")
-    q_names, v_names, tau_names = signal_names(robot)
-    signals = q_names + v_names + tau_names
+    signals = [name for group in signal_names(robot) for name in group]  # q, v, tau
     return ct.interconnect(
         [plant_sys, ctrl_sys], inplist=[], inputs=[], outlist=signals, outputs=signals, name=name
     )
