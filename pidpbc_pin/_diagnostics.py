@@ -39,9 +39,7 @@ import pinocchio as pin
 
 from . import law
 from . import robot as _robot
-from ._mapped import calls as _calls
-from ._mapped import crba_calls as _crba_calls
-from ._mapped import stack as _stack
+from ._mapped import calls, crba_calls, stack
 from .errors import PidPbcError
 from .gains import det_floor
 from .robot import _gauss_legendre_coupling, symmetrize_upper
@@ -103,7 +101,8 @@ class SignalBatch:
     def _pinocchio_pass(self, with_c: bool) -> None:
         """``pin.crba`` and gravity (and ``pin.computeCoriolisMatrix``) at every sample,
         each once: the calls still missing, each function mapped over the samples
-        (:func:`_calls`) and its results joined into one array (:func:`_stack`)."""
+        (:func:`pidpbc_pin._mapped.calls`) and its results joined into one array
+        (:func:`pidpbc_pin._mapped.stack`)."""
         need_m, need_c = self._M is None, with_c and self._C is None
         if not (need_m or need_c):
             return
@@ -113,10 +112,10 @@ class SignalBatch:
         VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
         rows = list(robot.configurations(self.q))  # the row views, made once for every call
         if need_m:
-            self._M = _stack(_crba_calls(model, data, rows), (N, n, n))
-            self._g = _stack(_calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
+            self._M = stack(crba_calls(model, data, rows), (N, n, n))
+            self._g = stack(calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
         if need_c:
-            self._C = _stack(_calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
+            self._C = stack(calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
 
     def _spring(self) -> np.ndarray:
         """The springs' k (q - q_0) (N, n), paper order (zeros without springs)."""

@@ -192,12 +192,10 @@ def _gauss_legendre_coupling(
     au = (np.minimum.outer(pa, pu), np.maximum.outer(pa, pu))
     blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(q_u), m, s)
     f = np.einsum("knij,nj->kni", blocks, q_u)  # m_au(t q_u) q_u at every node
-    sums, start = [], 0
-    for t, w in rules:
-        terms = w[:, None, None] * f[start : start + len(t)]  # w_j f_j
-        sums.append(np.linalg.solve(m_aa, np.add.accumulate(terms, axis=0)[-1].T).T)
-        start += len(t)
-    coarse, fine = sums
+    coarse, fine = (  # each rule's sum of w_j f_j over its own nodes
+        np.linalg.solve(m_aa, np.add.accumulate(w[:, None, None] * f_k, axis=0)[-1].T).T
+        for (_, w), f_k in zip(rules, np.split(f, [len(rules[0][0])]), strict=True)
+    )
     return fine, (np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)).all(1)
 
 
@@ -1014,8 +1012,7 @@ def python_control(feature: str) -> Any:
 
 def signal_names(robot: Robot) -> tuple[list[str], list[str], list[str]]:
     """``q_<joint>`` and ``v_<joint>`` for every coordinate, ``tau_<joint>`` for the actuated."""
-    names = list(robot.coordinate_names)
-    act = names[robot.s :]
+    names, act = robot.coordinate_names, robot.actuated_joints
     return [f"q_{c}" for c in names], [f"v_{c}" for c in names], [f"tau_{c}" for c in act]
 
 
@@ -1051,12 +1048,9 @@ def robot_iosystem(
         force[s:] += u
         return np.concatenate([v, robot.generalized_forward_dynamics(q, v, force)])
 
-    def outfcn(t: float, x: FloatArray, u: FloatArray, params: object) -> FloatArray:
-        return np.array(x, dtype=float)
-
     return ct.nlsys(
         updfcn,
-        outfcn,
+        None,  # the output is the state
         inputs=tau_names,
         outputs=q_names + v_names,
         states=q_names + v_names,
