@@ -204,13 +204,11 @@ def _resolve_q_star(
                 "the joint limits (pp.equilibria lists none); give another q_star_guess"
             )
         q = np.concatenate([found.q_u, start[s:]])
-        note = (
+        return q, (
             f"q* = nearest assignable equilibrium from the guess {full_precision(start)}: "
             f"q* = {full_precision(q)}, {found.phrase} (|grad V_u(q_u*)| = "
-            f"{found.residual:.3g}, tolerance "
-            f"{tol * robot.gradient_scale():.3g})"
+            f"{found.residual:.3g}, tolerance {tol * robot.gradient_scale():.3g})"
         )
-        return q, note
     if guess is not None:
         raise ConfigurationError("q_star_guess is only used with q_star='nearest'")
     q = validation.state_vector(robot, q_star, "q_star")

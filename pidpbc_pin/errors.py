@@ -423,10 +423,8 @@ class MeshcatUnavailable(PidPbcError, ImportError):
     """meshcat (or Pinocchio's MeshCat visualiser) cannot be imported."""
 
     def __init__(self, cause: BaseException | None = None) -> None:
-        msg = "3-D playback needs the 'meshcat' package: pip install meshcat" + (
-            f" (import failed: {cause})" if cause is not None else ""
-        )
-        super().__init__(msg)
+        failed = "" if cause is None else f" (import failed: {cause})"
+        super().__init__(f"3-D playback needs the 'meshcat' package: pip install meshcat{failed}")
 
 
 class NotSelfContained(PidPbcError, ValueError):

@@ -86,14 +86,13 @@ def controller_iosystem(
     robot = ctrl.robot
     n, size = robot.n, int(ctrl.state_size)
     q_names, v_names, tau_names = signal_names(robot)
-    act = list(robot.coordinate_names)[robot.s :]
     if states is None:
         xi_names = [f"xi_{k}" for k in range(size)]
     else:
-        xi_names = [f"{p}_{c}" for p in states for c in act]
+        xi_names = [f"{p}_{c}" for p in states for c in robot.actuated_joints]
         if len(xi_names) != size:
             raise ConfigurationError(
-                f"states {list(states)} name {len(xi_names)} entries ({len(act)} each); the "
+                f"states {list(states)} name {len(xi_names)} entries ({robot.m} each); the "
                 f"controller's state has {size}"
             )
 
