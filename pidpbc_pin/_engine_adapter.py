@@ -304,8 +304,7 @@ class EngineAdapter(SampledTick):
     @property
     def state_size(self) -> int:
         """Size of xi: (z1[, z2]) in the integrator form, () or (z2) in the static form."""
-        k = self._m if self.form == "integrator" else 0
-        return k + (self._m if self.derivative == "filtered" else 0)
+        return self._m * ((self.form == "integrator") + (self.derivative == "filtered"))
 
     def initial_state(
         self,
