@@ -717,8 +717,8 @@ def _a9(robot: Robot, met: _Metrics, Q: FloatArray, ell: FloatArray, e0: float) 
         worst_rho = Q[b_rho]
         flips = s == m and np.any(met.det_sign > 0) and np.any(met.det_sign < 0)
         if flips and rho >= TOL_RANK:
-            qa = Q[int(np.flatnonzero(met.det_sign > 0)[0])]
-            qb = Q[int(np.flatnonzero(met.det_sign < 0)[0])]
+            # the first sample of each sign
+            qa, qb = Q[np.argmax(met.det_sign > 0)], Q[np.argmax(met.det_sign < 0)]
             worst_rho = _locate_rank_drop(robot, qa, qb, ell)
             sv = np.linalg.svd(_scaled_mau(robot, worst_rho, ell), compute_uv=False)
             rho = min(rho, float(sv[-1]) / max(top, float(sv[0])))

@@ -984,9 +984,8 @@ class Robot:
         controller tick that owns its robot's data): the terms again at about a third of
         the cost of the three calls (reading ``data.M``, ``data.C``, ``data.g``). No checks.
         """
-        data = self.data
         spring = self.spring_force(q) if self.has_springs else self._zero_force
-        return data.M, data.C, data.g, spring
+        return self.data.M, self.data.C, self.data.g, spring
 
     def to_iosystem(self, *, damping: bool = True, name: str | None = None) -> NonlinearIOSystem:
         """The plant of eq. (1) [lagr] as a ``control.NonlinearIOSystem``
