@@ -250,7 +250,7 @@ def urdf_arguments(
     if actuated is None:
         order = joint_ids(model)
         actuated = sorted(info.transmission_joints, key=lambda j: order.get(j, len(order)))
-    dirs = [str(p) for p in package_dirs]
+    dirs = list(texts("package_dirs", package_dirs, paths=True))
     if path is not None:
         dirs.append(str(Path(path).resolve().parent))
     return {

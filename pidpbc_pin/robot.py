@@ -624,8 +624,7 @@ class Robot:
         """
         if "_gradient_scale" not in self.__dict__:
             lo, hi = self.default_domain()
-            rng = np.random.default_rng(0)
-            Q = rng.uniform(lo, hi, size=(GRADIENT_SCALE_SAMPLES, self.n))
+            Q = np.random.default_rng(0).uniform(lo, hi, size=(GRADIENT_SCALE_SAMPLES, self.n))
             largest = max(float(np.linalg.norm(self.potential_gradient(q))) for q in Q)
             self.__dict__["_gradient_scale"] = max(largest, GRADIENT_SCALE_FLOOR)
         return float(self.__dict__["_gradient_scale"])
