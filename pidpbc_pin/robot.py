@@ -741,7 +741,9 @@ class Robot:
         q = self.check_vector(q)
         v = self.check_vector(v, "v")
         tau = self.check_vector(np.atleast_1d(tau), "tau", self.m)
-        return self.generalized_forward_dynamics(q, v, np.concatenate([np.zeros(self.s), tau]))
+        full = np.zeros(self.n)
+        full[self.s :] = tau
+        return self.generalized_forward_dynamics(q, v, full)
 
     def generalized_forward_dynamics(
         self, q: FloatArray, v: FloatArray, gen_force: FloatArray
