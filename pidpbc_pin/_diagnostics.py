@@ -39,9 +39,7 @@ import pinocchio as pin
 
 from . import law
 from . import robot as _robot
-from ._mapped import calls as _calls
-from ._mapped import crba_calls as _crba_calls
-from ._mapped import stack as _stack
+from ._mapped import calls, crba_calls, stack
 from .errors import PidPbcError
 from .gains import det_floor
 from .robot import _gauss_legendre_coupling, symmetrize_upper
@@ -103,7 +101,8 @@ class SignalBatch:
     def _pinocchio_pass(self, with_c: bool) -> None:
         """``pin.crba`` and gravity (and ``pin.computeCoriolisMatrix``) at every sample,
         each once: the calls still missing, each function mapped over the samples
-        (:func:`_calls`) and its results joined into one array (:func:`_stack`)."""
+        (:func:`pidpbc_pin._mapped.calls`) and its results joined into one array
+        (:func:`pidpbc_pin._mapped.stack`)."""
         need_m, need_c = self._M is None, with_c and self._C is None
         if not (need_m or need_c):
             return
@@ -113,16 +112,14 @@ class SignalBatch:
         VP = self.v if inv is None else np.ascontiguousarray(self.v[:, inv])
         rows = list(robot.configurations(self.q))  # the row views, made once for every call
         if need_m:
-            self._M = _stack(_crba_calls(model, data, rows), (N, n, n))
-            self._g = _stack(_calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
+            self._M = stack(crba_calls(model, data, rows), (N, n, n))
+            self._g = stack(calls(pin.computeGeneralizedGravity, model, data, rows), (N, n))
         if need_c:
-            self._C = _stack(_calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
+            self._C = stack(calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
 
     def _spring(self) -> np.ndarray:
-        robot = self.ctrl.robot
-        if not robot.has_springs:
-            return np.zeros((self.N, robot.n))
-        return (self.q - robot.spring_rest) * robot.spring_stiffness
+        """The springs' k (q - q_0) (N, n), paper order (zeros without springs)."""
+        return self.ctrl.robot.spring_force(self.q)
 
     def _grad_v(self) -> np.ndarray:
         """grad V(q) (N, n), paper order (gravity and springs)."""
@@ -142,10 +139,8 @@ class SignalBatch:
         self._pinocchio_pass(with_c)
         ctrl = self.ctrl
         robot = ctrl.robot
-        if at_law or ctrl.form == "integrator":
-            Z1, self._out_law = self.law_z1(), True
-        else:
-            Z1, self._out_law = np.zeros((self.N, robot.m)), False
+        self._out_law = at_law or ctrl.form == "integrator"
+        Z1 = self.law_z1() if self._out_law else np.zeros((self.N, robot.m))
         N, n, m = self.N, robot.n, robot.m
         out = law.evaluate_outputs(N, n, m)
         C = self._C if with_c else np.zeros((1, n, n))
@@ -221,8 +216,7 @@ class SignalBatch:
         qdd = out[5] + np.einsum("nij,nj->ni", out[4], force)
         if extra is not None:
             assert self._M is not None
-            idx = self.ctrl.robot.velocity_index
-            M = symmetrize_upper(self._M)[:, idx][:, :, idx]
+            M = self.ctrl.robot.permute_matrix(symmetrize_upper(self._M))
             qdd = qdd + np.linalg.solve(M, extra[..., None])[..., 0]
         return qdd
 

@@ -86,14 +86,13 @@ def controller_iosystem(
     robot = ctrl.robot
     n, size = robot.n, int(ctrl.state_size)
     q_names, v_names, tau_names = signal_names(robot)
-    act = list(robot.coordinate_names)[robot.s :]
     if states is None:
         xi_names = [f"xi_{k}" for k in range(size)]
     else:
-        xi_names = [f"{p}_{c}" for p in states for c in act]
+        xi_names = [f"{p}_{c}" for p in states for c in robot.actuated_joints]
         if len(xi_names) != size:
             raise ConfigurationError(
-                f"states {list(states)} name {len(xi_names)} entries ({len(act)} each); the "
+                f"states {list(states)} name {len(xi_names)} entries ({robot.m} each); the "
                 f"controller's state has {size}"
             )
 
@@ -158,8 +157,7 @@ def closed_loop_iosystem(
         ctrl_sys = to_iosystem(name="controller")
     else:
         ctrl_sys = controller_iosystem(ctrl, states=states, name="controller")
-    q_names, v_names, tau_names = signal_names(robot)
-    signals = q_names + v_names + tau_names
+    signals = [name for group in signal_names(robot) for name in group]  # q, v, tau
     return ct.interconnect(
         [plant_sys, ctrl_sys], inplist=[], inputs=[], outlist=signals, outputs=signals, name=name
     )

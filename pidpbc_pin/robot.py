@@ -192,12 +192,10 @@ def _gauss_legendre_coupling(
     au = (np.minimum.outer(pa, pu), np.maximum.outer(pa, pu))
     blocks = Ms[:-1, au[0], au[1]].reshape(ts.size, len(q_u), m, s)
     f = np.einsum("knij,nj->kni", blocks, q_u)  # m_au(t q_u) q_u at every node
-    sums, start = [], 0
-    for t, w in rules:
-        terms = w[:, None, None] * f[start : start + len(t)]  # w_j f_j
-        sums.append(np.linalg.solve(m_aa, np.add.accumulate(terms, axis=0)[-1].T).T)
-        start += len(t)
-    coarse, fine = sums
+    coarse, fine = (  # each rule's sum of w_j f_j over its own nodes
+        np.linalg.solve(m_aa, np.add.accumulate(w[:, None, None] * f_k, axis=0)[-1].T).T
+        for (_, w), f_k in zip(rules, np.split(f, [len(rules[0][0])]), strict=True)
+    )
     return fine, (np.abs(fine - coarse) <= epsabs + epsrel * np.abs(fine)).all(1)
 
 
@@ -542,9 +540,10 @@ class Robot:
         return x if self._identity_order else x[self.velocity_index]
 
     def permute_matrix(self, mat: FloatArray) -> FloatArray:
-        """A matrix (n, n) from Pinocchio's velocity order to the paper's, rows and columns."""
+        """A matrix (n, n), or a stack (N, n, n), from Pinocchio's velocity order to the
+        paper's, rows and columns."""
         i = self.velocity_index
-        return mat if self._identity_order else mat[np.ix_(i, i)]
+        return mat if self._identity_order else mat[..., i, :][..., i]
 
     def spring_force(self, q: FloatArray) -> FloatArray:
         """:math:`k (q - q_0)`, the springs' part of grad V, (n,) [N] or [N m] (no checks)."""
@@ -556,8 +555,7 @@ class Robot:
         Implements :math:`q_{pin} = \\mathrm{integrate}(\\mathrm{neutral}, q)`, so a continuous
         joint's angle becomes ``(cos, sin)``.
         """
-        q = self.check_vector(q)
-        return self.configuration_unchecked(q)
+        return self.configuration_unchecked(self.check_vector(q))
 
     def configuration_unchecked(self, q: FloatArray) -> FloatArray:
         """:meth:`configuration` of a finite float64 vector (n,) (not checked: the hot path
@@ -626,8 +624,7 @@ class Robot:
         """
         if "_gradient_scale" not in self.__dict__:
             lo, hi = self.default_domain()
-            rng = np.random.default_rng(0)
-            Q = rng.uniform(lo, hi, size=(GRADIENT_SCALE_SAMPLES, self.n))
+            Q = np.random.default_rng(0).uniform(lo, hi, size=(GRADIENT_SCALE_SAMPLES, self.n))
             largest = max(float(np.linalg.norm(self.potential_gradient(q))) for q in Q)
             self.__dict__["_gradient_scale"] = max(largest, GRADIENT_SCALE_FLOOR)
         return float(self.__dict__["_gradient_scale"])
@@ -635,8 +632,7 @@ class Robot:
     # ------------------------------------------------------------------ dynamics
     def mass_matrix(self, q: ArrayLike) -> FloatArray:
         """Inertia matrix M(q), (n, n), from ``pin.crba`` (eq. (1) [lagr], (3) [Mblocks])."""
-        q = self.check_vector(q)
-        return self._mass_matrix(self.configuration_unchecked(q))
+        return self._mass_matrix(self.configuration(q))
 
     def mass_matrices(self, qs: ArrayLike) -> FloatArray:
         """M(q) at every row of ``qs`` (N, n) -> (N, n, n): one ``pin.crba`` a row
@@ -645,9 +641,7 @@ class Robot:
         qs = np.ascontiguousarray(validation.vector("qs", qs, self.n, ndim=2))
         rows = list(self.configurations(qs))
         U = _mapped.stack(_mapped.crba_calls(self.model, self.data, rows), qs.shape + (self.n,))
-        M = symmetrize_upper(U)
-        i = self.velocity_index
-        return M if self._identity_order else M[:, i][:, :, i]
+        return self.permute_matrix(symmetrize_upper(U))
 
     def _mass_matrix(self, qp: FloatArray) -> FloatArray:
         return self.permute_matrix(symmetrize_upper(pin.crba(self.model, self.data, qp)))
@@ -660,8 +654,7 @@ class Robot:
 
     def coriolis_matrix(self, q: ArrayLike, v: ArrayLike) -> FloatArray:
         """Coriolis matrix C(q, v) from Christoffel symbols (``pin.computeCoriolisMatrix``)."""
-        q = self.check_vector(q)
-        return self._coriolis(self.configuration_unchecked(q), self.check_vector(v, "v"))
+        return self._coriolis(self.configuration(q), self.check_vector(v, "v"))
 
     def _coriolis(self, qp: FloatArray, v: FloatArray) -> FloatArray:
         C = pin.computeCoriolisMatrix(self.model, self.data, qp, self.to_tangent(v))
@@ -723,8 +716,7 @@ class Robot:
 
     def potential_hessian(self, q: ArrayLike) -> FloatArray:
         """Hessian of V(q), (n, n), from ``pin.computeGeneralizedGravityDerivatives``."""
-        q = self.check_vector(q)
-        qp = self.configuration_unchecked(q)
+        qp = self.configuration(q)
         H = pin.computeGeneralizedGravityDerivatives(self.model, self.data, qp)
         # np.diag(k) is all zeros without springs
         return self.permute_matrix(np.array(H)) + np.diag(self.spring_stiffness)
@@ -735,8 +727,7 @@ class Robot:
         Analytical: column j of M is the RNEA torque at zero velocity and gravity with
         acceleration e_j, so ``pin.computeRNEADerivatives(q, 0, e_j)`` gives d(M e_j)/dq.
         """
-        q = self.check_vector(q)
-        qp = self.configuration_unchecked(q)
+        qp = self.configuration(q)
         n = self.n
         D = np.empty((n, n, n))  # Pinocchio's order first, reordered once at the end
         zero = np.zeros(n)
@@ -994,9 +985,8 @@ class Robot:
         controller tick that owns its robot's data): the terms again at about a third of
         the cost of the three calls (reading ``data.M``, ``data.C``, ``data.g``). No checks.
         """
-        data = self.data
         spring = self.spring_force(q) if self.has_springs else self._zero_force
-        return data.M, data.C, data.g, spring
+        return self.data.M, self.data.C, self.data.g, spring
 
     def to_iosystem(self, *, damping: bool = True, name: str | None = None) -> NonlinearIOSystem:
         """The plant of eq. (1) [lagr] as a ``control.NonlinearIOSystem``
@@ -1022,8 +1012,7 @@ def python_control(feature: str) -> Any:
 
 def signal_names(robot: Robot) -> tuple[list[str], list[str], list[str]]:
     """``q_<joint>`` and ``v_<joint>`` for every coordinate, ``tau_<joint>`` for the actuated."""
-    names = list(robot.coordinate_names)
-    act = names[robot.s :]
+    names, act = robot.coordinate_names, robot.actuated_joints
     return [f"q_{c}" for c in names], [f"v_{c}" for c in names], [f"tau_{c}" for c in act]
 
 
@@ -1059,12 +1048,9 @@ def robot_iosystem(
         force[s:] += u
         return np.concatenate([v, robot.generalized_forward_dynamics(q, v, force)])
 
-    def outfcn(t: float, x: FloatArray, u: FloatArray, params: object) -> FloatArray:
-        return np.array(x, dtype=float)
-
     return ct.nlsys(
         updfcn,
-        outfcn,
+        None,  # the output is the state
         inputs=tau_names,
         outputs=q_names + v_names,
         states=q_names + v_names,
