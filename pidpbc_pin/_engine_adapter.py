@@ -35,7 +35,7 @@ from __future__ import annotations
 import copy
 import functools
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol, TypeAlias, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeAlias, TypeVar
 
 import numpy as np
 import pinocchio as pin
@@ -268,22 +268,23 @@ class EngineAdapter(SampledTick):
     stop_reason = "the control law (eq. (14) [bark]) becomes singular (A5 fails along the motion)"
 
     def __getstate__(self) -> dict[str, object]:
-        # the simulation caches (a closure, the last det K) are rebuilt after unpickling
-        return {k: v for k, v in self.__dict__.items() if k not in _CACHES}
+        # the simulation caches (a closure, the last det K) are rebuilt after unpickling;
+        # pickling drops NumPy's read-only flag, so the read-only arrays are named
+        state = {k: v for k, v in self.__dict__.items() if k not in _CACHES}
+        frozen = [
+            k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable
+        ]
+        return {**state, "_read_only": tuple(frozen)}
 
-    #: arrays made read-only on construction; pickling drops the flag, unpickling sets it
-    _READ_ONLY = ("q_star", "KP", "KI", "KD", "z1_equilibrium")
-
-    def __setstate__(self, state: dict[str, object]) -> None:
+    def __setstate__(self, state: dict[str, Any]) -> None:
         """Unpickling (e.g. in the workers of :func:`~pidpbc_pin.simulate_many`): the
         attributes as sent (the robot rebuilds its own buffers, see ``Robot.__setstate__``),
         so that the copy computes the same torques bit for bit without re-running the
-        constructor's assumption checks; the read-only arrays stay read-only."""
+        constructor's assumption checks; the arrays that were read-only stay read-only."""
+        frozen = state.pop("_read_only", ())
         self.__dict__.update(state)
-        for name in self._READ_ONLY:
-            arr = self.__dict__.get(name)
-            if isinstance(arr, np.ndarray):
-                arr.setflags(write=False)
+        for name in frozen:
+            state[name].setflags(write=False)
 
     def with_form(self: _A, form: str) -> _A:
         """The same law with z1 integrated (``"integrator"``) or from eq. (24) [z11]

@@ -136,6 +136,16 @@ def test_controller_pickles_exactly(ctrl, rng):
     assert _same_trajectory(pp.simulate(clone, q0, **SHORT), pp.simulate(ctrl, q0, **SHORT))
 
 
+def test_every_read_only_array_stays_read_only_after_pickling(ctrl):
+    frozen = {
+        k for k, v in vars(ctrl).items() if isinstance(v, np.ndarray) and not v.flags.writeable
+    }
+    assert {"q_star", "KP", "potential_slope"} <= frozen  # the attributes this is about
+    clone = pickle.loads(pickle.dumps(ctrl))
+    assert {k for k in frozen if not getattr(clone, k).flags.writeable} == frozen
+    assert "_read_only" not in vars(clone)
+
+
 # ---------------------------------------------------------------------------- the table
 def test_rows_summarise_the_serial_simulate_calls(ctrl, q0s, serial):
     assert len(serial) == len(q0s) and serial.backend == "serial"
