@@ -276,26 +276,8 @@ class Trajectory:
         default=None, compare=False
     )
 
-    _ARRAYS = (
-        "t",
-        "q",
-        "v",
-        "qdd",
-        "tau",
-        "u",
-        "z1",
-        "z2",
-        "y_d",
-        "K",
-        "det_K",
-        "H_d",
-        "U",
-        "q_star",
-        "dissipation",
-        "xi",
-        "tau_command",
-        "disturbance",
-    )
+    #: The array fields (np.ndarray, or None), in field order.
+    _ARRAYS = tuple(k for k, v in __annotations__.items() if v.startswith("np."))
 
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
