@@ -132,11 +132,6 @@ class Stationary:
     word: str
 
     @property
-    def label(self) -> str:
-        """``"maximum (upright)"``: the kind and its word."""
-        return f"{self.kind} ({self.word})"
-
-    @property
     def phrase(self) -> str:
         """``"a maximum (upright) of V_u"``, for the messages."""
         return phrase(self.kind, self.word)

@@ -10,7 +10,6 @@ from typing import Any
 
 from numpy.typing import ArrayLike
 
-from ..errors import ConfigurationError
 from ..protocols import SeedLike, TorqueLimits
 from ..robot import Robot
 from .assemble import assemble
@@ -224,10 +223,4 @@ def simulate(
     for name in ("ctrl", "q0", "v0", "t_final", "setpoints", "deprecated"):
         del kw[name]
     opts = make_options(ctrl, q0, v0, t_final, setpoints, kw)  # its warnings name our caller
-    runner = ENGINES.get(opts.engine)
-    if runner is None:
-        raise ConfigurationError(
-            f"engine={opts.engine!r} is not available in this installation; available: "
-            + ", ".join(map(repr, ENGINES))
-        )
-    return runner(opts)
+    return ENGINES[opts.engine](opts)  # make_options checked the name (ENGINE_NAMES)
