@@ -191,28 +191,26 @@ def _integer(name: str, value: object, low: int, high: float, accepted: str = ""
     return int(cast(float, value))
 
 
-def _bounded(
-    name: str, value: object, ok: Callable[[float], bool], accepted: str, unit: str = ""
-) -> float:
-    """A :func:`number` for which ``ok`` holds, else "``name`` must be ``accepted``"."""
+#: The conditions :func:`_bounded` checks, by the words of its messages.
+_RULES: dict[str, Callable[[float], bool]] = {
+    "finite and > 0": lambda x: math.isfinite(x) and x > 0,
+    "> 0": lambda x: x > 0,
+    "in [0, 1)": lambda x: 0 <= x < 1,
+}
+
+
+def _bounded(name: str, value: object, rule: str, unit: str = "") -> float:
+    """A :func:`number` that meets ``_RULES[rule]``, else "``name`` must be ``rule unit``"."""
     val = number(name, value, unit)
-    if not ok(val):
-        raise ConfigurationError(f"{name} must be {accepted}, got {value!r}")
+    if not _RULES[rule](val):
+        raise ConfigurationError(f"{name} must be {f'{rule} {unit}'.strip()}, got {value!r}")
     return val
-
-
-def _finite_positive(x: float) -> bool:
-    return math.isfinite(x) and x > 0
-
-
-def _above0(x: float) -> bool:
-    return x > 0
 
 
 def _time_options(t_final: object, period: float | None, step: float) -> tuple[float, float]:
     """``t_final`` [s] and the period (0.0: continuous), the groups' ``control_period``
     and ``max_step`` checked against it."""
-    tf = _bounded("t_final", t_final, _finite_positive, "finite and > 0 [s]", "[s]")
+    tf = _bounded("t_final", t_final, "finite and > 0", "[s]")
     if tf > MAX_T_FINAL:
         raise ConfigurationError(
             f"t_final = {tf:g} s is above the largest horizon {MAX_T_FINAL:g} s: beyond it "
@@ -616,16 +614,14 @@ class Solver:
             )
         steps = self.max_steps
         checked = {  # each field in the form the run computes with
-            "rtol": _bounded("rtol", self.rtol, _finite_positive, "finite and > 0"),
-            "atol": _bounded("atol", self.atol, _finite_positive, "finite and > 0"),
-            "det_threshold": _bounded(
-                "det_threshold", self.det_threshold, lambda x: 0 <= x < 1, "in [0, 1)"
-            ),
-            "max_state_norm": _bounded("max_state_norm", self.max_state_norm, _above0, "> 0"),
+            "rtol": _bounded("rtol", self.rtol, "finite and > 0"),
+            "atol": _bounded("atol", self.atol, "finite and > 0"),
+            "det_threshold": _bounded("det_threshold", self.det_threshold, "in [0, 1)"),
+            "max_state_norm": _bounded("max_state_norm", self.max_state_norm, "> 0"),
             "max_steps": None
             if steps is None
             else _integer("max_steps", steps, 1, math.inf, "a positive integer or None"),
-            "max_step": _bounded("max_step", self.max_step, _above0, "> 0 [s]", "[s]"),
+            "max_step": _bounded("max_step", self.max_step, "> 0", "[s]"),
             "record_dissipation": _flag("record_dissipation", self.record_dissipation),
         }
         if self.t_eval is None:
