@@ -409,8 +409,7 @@ class Trajectory:
         """
         q_tol = CONVERGENCE_Q_TOL if q_tol is None else _positive("q_tol", q_tol)
         v_tol = CONVERGENCE_V_TOL if v_tol is None else _positive("v_tol", v_tol)
-        if window is not None:
-            window = _positive("window", window)
+        window = None if window is None else _positive("window", window)
         t, q, v, q_star = self.t, self.q, self.v, self.q_star
         start = _cuts(t)[-2]  # the last constant-set-point segment
         seg_t = t[start:]
@@ -425,12 +424,10 @@ class Trajectory:
         ok = self.status == "success" and seg_t.size >= 2 and duration > 0
         if ok:
             e = np.abs(q[start:] - target)
-            ts = _settle_time(seg_t, e, np.full(e.shape[1], q_tol))
-            settled_at = float(seg_t[0] + ts)
+            settled_at = float(seg_t[0] + _settle_time(seg_t, e, np.full(e.shape[1], q_tol)))
             tail = seg_t >= seg_t[-1] - win
             ok = bool(
-                math.isfinite(err)
-                and err <= q_tol
+                err <= q_tol  # False for NaN and inf: q_tol is finite
                 and settled_at <= seg_t[-1] - win
                 and np.all(np.abs(v[start:][tail]) <= v_tol)
             )
