@@ -15,7 +15,7 @@ from ..robot import Robot
 from .assemble import assemble
 from .closed_loop import ClosedLoop, check_initial_law, progress_reporter, run_loop
 from .continuous import run_continuous
-from .options import Feedback, Options, Physics, Solver, make_options
+from .options import KEYWORDS, Feedback, Options, Physics, Solver, make_options
 from .protocol import Controller
 from .sampled import run_sampled
 from .trajectory import Trajectory
@@ -219,8 +219,7 @@ def simulate(
         SimulationError: a set point that is not assignable, or a control law already
             singular at the initial state.
     """
-    kw = dict(locals(), **deprecated)
-    for name in ("ctrl", "q0", "v0", "t_final", "setpoints", "deprecated"):
-        del kw[name]
-    opts = make_options(ctrl, q0, v0, t_final, setpoints, kw)  # its warnings name our caller
+    kw = {name: value for name, value in locals().items() if name in KEYWORDS}
+    # t_final and setpoints ride along in kw (unread there); the warnings name our caller
+    opts = make_options(ctrl, q0, v0, t_final, setpoints, kw | deprecated)
     return ENGINES[opts.engine](opts)  # make_options checked the name (ENGINE_NAMES)
