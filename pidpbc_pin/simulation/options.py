@@ -243,11 +243,9 @@ def fixed_steps(t_final: float, period: float, max_step: float) -> int:
     return whole * per_tick + (math.ceil(rest / h - 1e-9) if rest > 1e-9 * period else 0)
 
 
-def _check_fixed_steps(tf: float, period: float, step: float, max_steps: int | None) -> None:
-    """Refuse up front a sampled-data run whose fixed steps exceed ``max_steps`` (counted
-    without the set points, so a run that fits is never refused)."""
-    if period <= 0 or max_steps is None:
-        return
+def _check_fixed_steps(tf: float, period: float, step: float, max_steps: int) -> None:
+    """Refuse up front a sampled-data run (``period`` > 0) whose fixed steps exceed
+    ``max_steps`` (counted without the set points, so a run that fits is never refused)."""
     needed = fixed_steps(tf, period, step)
     if needed > max_steps:
         h = min(period, step, MAX_FIXED_STEP)
@@ -833,7 +831,8 @@ def make_options(
     engine = kw["engine"]
     _choice("engine", engine, ENGINE_NAMES)
     schedule = _schedule(ctrl, setpoints, tf)
-    if engine == "pinocchio":  # MuJoCo's steps are not counted against max_steps
+    # MuJoCo's steps are not counted against max_steps
+    if engine == "pinocchio" and period > 0 and solver.max_steps is not None:
         _check_fixed_steps(tf, period, solver.max_step, solver.max_steps)
     _check_joint_limits(robot, q0, ctrl.q_star, schedule, physics.joint_limits)
     plant = robot if kw["plant"] is None else kw["plant"]
