@@ -347,8 +347,7 @@ class Trajectory:
 
     def _index(self, coordinates: Iterable[str | int] | str | int | None) -> list[int]:
         n, names = self.q.shape[1], list(self.coordinate_names)
-        if coordinates is None:
-            return list(range(n))
+        coordinates = range(n) if coordinates is None else coordinates
         index = {name: i for i, name in enumerate(names)} | {i: i % n for i in range(-n, n)}
         out = []
         for c in [coordinates] if isinstance(coordinates, (str, int, np.integer)) else coordinates:
