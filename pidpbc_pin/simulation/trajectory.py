@@ -276,26 +276,8 @@ class Trajectory:
         default=None, compare=False
     )
 
-    _ARRAYS = (
-        "t",
-        "q",
-        "v",
-        "qdd",
-        "tau",
-        "u",
-        "z1",
-        "z2",
-        "y_d",
-        "K",
-        "det_K",
-        "H_d",
-        "U",
-        "q_star",
-        "dissipation",
-        "xi",
-        "tau_command",
-        "disturbance",
-    )
+    #: The array fields (np.ndarray, or None), in field order.
+    _ARRAYS = tuple(k for k, v in __annotations__.items() if v.startswith("np."))
 
     # ------------------------------------------------------------------ lazy diagnostics
     def __post_init__(self) -> None:
@@ -365,8 +347,7 @@ class Trajectory:
 
     def _index(self, coordinates: Iterable[str | int] | str | int | None) -> list[int]:
         n, names = self.q.shape[1], list(self.coordinate_names)
-        if coordinates is None:
-            return list(range(n))
+        coordinates = range(n) if coordinates is None else coordinates
         index = {name: i for i, name in enumerate(names)} | {i: i % n for i in range(-n, n)}
         out = []
         for c in [coordinates] if isinstance(coordinates, (str, int, np.integer)) else coordinates:
@@ -427,8 +408,7 @@ class Trajectory:
         """
         q_tol = CONVERGENCE_Q_TOL if q_tol is None else _positive("q_tol", q_tol)
         v_tol = CONVERGENCE_V_TOL if v_tol is None else _positive("v_tol", v_tol)
-        if window is not None:
-            window = _positive("window", window)
+        window = None if window is None else _positive("window", window)
         t, q, v, q_star = self.t, self.q, self.v, self.q_star
         start = _cuts(t)[-2]  # the last constant-set-point segment
         seg_t = t[start:]
@@ -443,12 +423,10 @@ class Trajectory:
         ok = self.status == "success" and seg_t.size >= 2 and duration > 0
         if ok:
             e = np.abs(q[start:] - target)
-            ts = _settle_time(seg_t, e, np.full(e.shape[1], q_tol))
-            settled_at = float(seg_t[0] + ts)
+            settled_at = float(seg_t[0] + _settle_time(seg_t, e, np.full(e.shape[1], q_tol)))
             tail = seg_t >= seg_t[-1] - win
             ok = bool(
-                math.isfinite(err)
-                and err <= q_tol
+                err <= q_tol  # False for NaN and inf: q_tol is finite
                 and settled_at <= seg_t[-1] - win
                 and np.all(np.abs(v[start:][tail]) <= v_tol)
             )
