@@ -1222,7 +1222,11 @@ def simulate_many(
         raise BatchError(partial, reason) from exc
     result = table()
     _log.info(
-        "simulate_many: %d runs %s in %.2f s: %s", plan.N, how, result.elapsed, result.counts()
+        "simulate_many: %d runs on %s (%d workers, %d runs a task) in %.2f s: %s",
+        plan.N,
+        *how.values(),
+        result.elapsed,
+        result.counts(),
     )
     return result
 
