@@ -672,13 +672,6 @@ def _pidpbc_bound(
     return min(candidates, key=lambda c: c[0])
 
 
-def _hessian_ratio(X: np.ndarray, Hu: np.ndarray, g: Gains, KI: np.ndarray) -> float:
-    """min eig / max |eig| of the Hessian of V_d at q* (eq. (34) [vdph]) from X =
-    m_aa^-1 m_au(q_u*) and Hess V_u(q_u*) (:func:`pidpbc_pin.gains.vd_hessian`): A7's
-    isolated minimum (see PIDPBC.check_gains)."""
-    return gain_checks.spectrum(gain_checks.vd_hessian(g, KI, X, Hu))[1]
-
-
 # ---------------------------------------------------------------------------- quadratic
 def _ball(rng: np.random.Generator, count: int, dim: int) -> np.ndarray:
     """``count`` points uniform in the unit ball of R^dim."""

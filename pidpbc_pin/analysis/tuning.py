@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import _progress, validation
+from .. import gains as gain_checks
 from .._lazy import LazyModule
 from ..assumptions import AssumptionReport, check_assumptions, energy_scale
 from ..controller import PIDPBC, GainReport, Gains
@@ -53,7 +54,6 @@ from .region import (
     RegionEstimate,
     TorqueLimitsLike,
     _Bank,
-    _hessian_ratio,
     _TorqueBank,
     region_of_attraction,
     torque_limit,
@@ -446,7 +446,7 @@ def _margins(p: _Problem, g: Gains) -> _Margins:
     m = p.robot.m
     _, KI, KD = g.matrices(m)
     d_star = float(p.star.gain(g, KD)[1][0])
-    ratio = _hessian_ratio(p.star.X[0], p.Hu_star, g, KI)
+    ratio = gain_checks.spectrum(gain_checks.vd_hessian(g, KI, p.star.X[0], p.Hu_star))[1]
     out: _Margins = {"hessian": (ratio - TUNE_HESSIAN_FLOOR, p.q_star)}
     if not abs(d_star) > 1e-9 * abs(g.ke) ** m:
         out["A5"] = (-1.0, p.q_star)
