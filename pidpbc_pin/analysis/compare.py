@@ -713,9 +713,8 @@ def _run(controllers: list[Controller], sc: Scenarios, labels: list[str]) -> Com
         _progress.advance()
         if sc.grid is not None:
             _progress.note(f"{label}: basin map")
-            t_basin = sc.basin_t_final or t_final
             basins[label] = basin_map(
-                ctrl, sc.grid, t_basin, tolerance=sc.tolerance, n_jobs=sc.n_jobs
+                ctrl, sc.grid, sc.basin_t_final or t_final, tolerance=sc.tolerance, n_jobs=sc.n_jobs
             )
             _progress.advance()
         _progress.note(f"{label}: robustness runs")
