@@ -234,11 +234,8 @@ class Result:
         """JSON-serialisable dict: the :data:`SHARED_KEYS`, then the result's own entries
         (``json.dumps(result.to_dict())`` works; NaN and infinities are ``None``); a table
         keyed by row has the shared keys in each row (:meth:`_arrange`)."""
-        head: dict[str, object] = {
-            "result": type(self).__name__,
-            "robot": self._robot_name(),
-            "coordinate_names": self._coordinate_names(),  # a list in JSON (or None)
-        }
+        values = (type(self).__name__, self._robot_name(), self._coordinate_names())
+        head: dict[str, object] = dict(zip(SHARED_KEYS, values, strict=True))
         return jsonable(self._arrange(head, self._content()))
 
     def to_json(self, indent: int | None = None) -> str:
