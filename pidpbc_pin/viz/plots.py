@@ -392,8 +392,7 @@ def _gain_series(traj: TrajectoryLike, m: int) -> tuple[FloatArray, str]:
     K = getattr(traj, "K", None)
     if m == 1 and K is not None:
         return np.asarray(K, dtype=float).reshape(len(K), -1)[:, 0], "$K(q_u)$"
-    det = getattr(traj, "det_K", None)  # one of the two is there (_has_gain)
-    if det is None:
+    if (det := getattr(traj, "det_K", None)) is None:  # one of the two is there (_has_gain)
         det = np.linalg.det(np.asarray(K, dtype=float))
     return np.asarray(det, dtype=float).reshape(-1), r"$\det K(q_u)$"
 
