@@ -249,8 +249,7 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
     ]
     for c in commands:
         parts[-1] += 'pidpbcCommand("'
-        parts.append(base64.b64encode(c).decode("ascii"))
-        parts.append('");\n')
+        parts += [base64.b64encode(c).decode("ascii"), '");\n']
     parts[-1] += f"""{after}
 </script>
 </body>
@@ -387,14 +386,13 @@ def _motion_boxes(
     data, gdata = model.createData(), pin.GeometryData(gmodel)
     step = max(1, int(math.ceil(len(qs) / max_frames)))
     sample = list(qs[::step]) + [qs[-1]]
-    boxes = [_local_box(g) for g in gmodel.geometryObjects]
+    objects = enumerate(gmodel.geometryObjects)  # (index, object, corners) of the bounded ones
+    boxes = [(k, g, box) for k, g in objects if (box := _local_box(g)) is not None]
     moving: list[FloatArray] = []
     static: list[FloatArray] = []
     for q in sample:
         pin.updateGeometryPlacements(model, data, gmodel, gdata, robot.configuration(q))
-        for k, (g, corners) in enumerate(zip(gmodel.geometryObjects, boxes, strict=True)):
-            if corners is None:
-                continue
+        for k, g, corners in boxes:
             M = gdata.oMg[k]
             world = corners @ np.asarray(M.rotation).T + np.asarray(M.translation)
             (moving if g.parentJoint != 0 else static).append(world)
@@ -535,8 +533,6 @@ def _samples(
     # a set-point change holds two samples at one instant; q is continuous there
     keep = np.append(np.diff(times) > 0, True)
     times, qs = times[keep], qs[keep]
-    if len(qs) == 1:
-        return times, qs, rate
     span = float(times[-1] - times[0])
     if max_frames is not None and span * fps / rate + 1e-9 >= max_frames:
         rate = span * fps / (max_frames - 1)  # the motion in (max_frames - 1) / fps s of playback
@@ -621,8 +617,7 @@ def static_html(
     if note:
         after += f"\n// pidpbc_pin: {note}"
     parts = _page(window.commands(), after=after, title=label, note=note)
-    urls = external_urls("".join(parts[0::2]))  # the parts that are not base64 commands
-    if urls:
+    if urls := external_urls("".join(parts[0::2])):  # the parts that are not base64 commands
         raise NotSelfContained(urls)
     return "".join(parts)
 
@@ -851,13 +846,13 @@ def play(
     frame_t, frame_q, _ = _samples(robot, traj, q, t, fps, rate)
     view = _camera(robot, frame_q, camera)
     created = viewer is None
-    if viewer is not None and hasattr(viewer, "viewer") and hasattr(viewer, "display"):
+    if viewer is None:
+        with _quiet_imports():
+            viewer = meshcat.Visualizer()
+    if hasattr(viewer, "viewer") and hasattr(viewer, "display"):  # a MeshcatVisualizer
         viz = viewer
         _scene_options(viz.viewer, view, grid)
     else:
-        if viewer is None:
-            with _quiet_imports():
-                viewer = meshcat.Visualizer()
         viz = _load(robot, viewer, view, grid)
     if show or (show is None and created and _in_notebook()):
         from IPython.display import display
