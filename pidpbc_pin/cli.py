@@ -481,12 +481,10 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         f"{c}={float(a)!r}:{float(b)!r}"
         for c, a, b in zip(robot.coordinate_names, *res.domain, strict=True)
     )
-    if res.domain_search is not None:
-        print(f"domain used (found, none given): --domain {box}")
-        for d in res.domain_search.sides:
-            print(f"  {d.coordinate} {d.side} {d.bound:.6g} stops at {d.reason}: {d.detail}")
-    else:
-        print(f"domain used (given): --domain {box}")
+    search = res.domain_search
+    print(f"domain used ({'given' if search is None else 'found, none given'}): --domain {box}")
+    for d in () if search is None else search.sides:
+        print(f"  {d.coordinate} {d.side} {d.bound:.6g} stops at {d.reason}: {d.detail}")
     print(f"--gains {res.gains_text()}")
     return EXIT_OK
 

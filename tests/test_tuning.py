@@ -250,6 +250,7 @@ def test_cli_tune_then_simulate(tmp_path, capsys):
     )
     out = capsys.readouterr().out
     assert code == 0, out
+    assert "\ndomain used (given): --domain pendulum=-0.3:0.9 cart=" in out
     line = next(x for x in out.splitlines() if x.startswith("--gains "))
     gains = line.split(" ", 1)[1]
     code = cli.main(
