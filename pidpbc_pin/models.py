@@ -835,15 +835,6 @@ def write_all(directory: str | Path) -> list[Path]:
     return written
 
 
-def _default_directory() -> Path:
-    where = _urdf_files()
-    if not isinstance(where, Path):
-        raise URDFError(
-            f"the package data {URDF_PACKAGE} is not a directory on disk; pass --out DIR"
-        )
-    return where
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m pidpbc_pin.models [--out DIR]``: regenerate the bundled URDF files."""
     parser = argparse.ArgumentParser(
@@ -854,7 +845,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--out", type=Path, default=None, help="output directory (default: the package's urdf/)"
     )
     args = parser.parse_args(argv)
-    directory = args.out if args.out is not None else _default_directory()
+    directory = args.out if args.out is not None else _urdf_files()
+    if not isinstance(directory, Path):
+        raise URDFError(
+            f"the package data {URDF_PACKAGE} is not a directory on disk; pass --out DIR"
+        )
     for path in write_all(directory):
         print(path)
     return 0
