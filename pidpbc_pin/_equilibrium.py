@@ -280,18 +280,15 @@ def _into_limits(robot: Robot, q_u: FloatArray) -> FloatArray | None:
     lo, hi = robot.position_limits()
     out = q_u.copy()
     for i, (kind, periodic) in enumerate(zip(robot.joint_kinds, _periodic(robot), strict=False)):
+        x, a, b = float(out[i]), lo[i] - LIMIT_SLACK, hi[i] + LIMIT_SLACK
         if periodic:
-            out[i] = _wrap(float(out[i]))
-            continue
-        a, b = lo[i], hi[i]
-        if a - LIMIT_SLACK <= out[i] <= b + LIMIT_SLACK:
-            continue
-        if kind == "revolute" and math.isfinite(a):
-            shifted = out[i] + _TWO_PI * math.ceil((a - LIMIT_SLACK - out[i]) / _TWO_PI)
-            if shifted <= b + LIMIT_SLACK:
-                out[i] = shifted
-                continue
-        return None
+            out[i] = _wrap(x)
+        elif not a <= x <= b:
+            if kind != "revolute" or not math.isfinite(a):
+                return None
+            out[i] = x + _TWO_PI * math.ceil((a - x) / _TWO_PI)  # the first turn above a
+            if not out[i] <= b:
+                return None
     return out
 
 
