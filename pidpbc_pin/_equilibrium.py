@@ -416,12 +416,9 @@ def nearest(
     flat = np.array(found.flat, dtype=int)
     free = np.setdiff1d(np.arange(s), flat)
     target = guess[:s]
-    candidates: list[FloatArray] = []
     periodic = np.array(_periodic(robot), dtype=bool)
-    for r in found.roots:
-        q_u = np.array(r.q_u, dtype=float)
-        q_u[flat] = target[flat]
-        candidates.append(q_u + periodic * _TWO_PI * np.round((target - q_u) / _TWO_PI))
+    roots = [np.where(np.isin(np.arange(s), flat), target, r.q_u) for r in found.roots]
+    candidates = [q + periodic * _TWO_PI * np.round((target - q) / _TWO_PI) for q in roots]
     problem = _Problem(robot, guess, free)
     x = problem.solve(target[free], tol_abs, xtol) if free.size else None
     if x is not None and (not candidates or _within(robot, problem.at(x)[:s])):
