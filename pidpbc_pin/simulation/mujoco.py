@@ -111,8 +111,7 @@ def _floor_inertial(
     inertia_el = _child(inertial, "inertia", **dict.fromkeys(keys, "0"))
     mass = float(mass_el.get("value", "0"))
     xx, xy, xz, yy, yz, zz = (float(inertia_el.get(k, "0")) for k in keys)
-    tensor = [[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]
-    lam = float(np.linalg.eigvalsh(np.array(tensor))[0])
+    lam = float(np.linalg.eigvalsh(np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]))[0])
     dm, di = max(min_mass - mass, 0.0), max(min_inertia - lam, 0.0)
     if dm == 0.0 and di == 0.0:
         return None
@@ -167,11 +166,7 @@ def _prepare_urdf(
     root = ET.fromstring(xml.encode("utf-8") if isinstance(xml, str) else xml)
     for old in root.findall("mujoco"):
         root.remove(old)
-    moving = {
-        j.find("child").get("link")  # type: ignore[union-attr]
-        for j in root.iter("joint")
-        if j.get("type", "fixed") != "fixed" and j.find("child") is not None
-    }
+    moving = {child.get("link") for child in root.findall(".//joint[@type!='fixed']/child")}
     adjusted = [
         (link.get("name", "?"), *added)
         for link in root.iter("link")
