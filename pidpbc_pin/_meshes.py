@@ -435,8 +435,7 @@ def resolve_mesh(
     itself (MuJoCo's compiler): ``(real path, None)`` for an allowed file (inside ``roots``,
     symlinks resolved, a regular file of at most ``max_bytes``), ``(None, reason)`` for a
     refused one, ``(None, None)`` when no candidate exists."""
-    box = MeshSandbox(roots, "", max_bytes, source)
     try:
-        return box.resolve(name), None
+        return MeshSandbox(roots, "", max_bytes, source).resolve(name), None
     except _Refused as exc:
         return None, str(exc)
