@@ -350,7 +350,6 @@ def search(
     periodic = np.array(_periodic(robot), dtype=bool)
     lo_d, hi_d = robot.default_domain()
     lo, hi = np.where(periodic, -math.pi, lo_d[:s]), np.where(periodic, math.pi, hi_d[:s])
-    lo_l, hi_l = robot.position_limits()
     points, method = _starts(lo, hi, periodic, starts, seed)
     grads = np.array([robot.potential_gradient(np.concatenate([p, q_a]))[:s] for p in points])
     hess = np.array([robot.potential_hessian(np.concatenate([p, q_a]))[:s, :s] for p in points])
@@ -358,7 +357,7 @@ def search(
     free = np.flatnonzero(~flat_mask)
     sub = hess[:, free][:, :, free]  # (starts, 0, 0) when every coordinate is flat
     h = HESSIAN_ZERO_RTOL * max(float(np.abs(sub).max(initial=0.0)), SCALE_FLOOR)
-    reference = np.clip(np.zeros(s), lo_l[:s], hi_l[:s])
+    reference = np.clip(np.zeros(s), *(limit[:s] for limit in robot.position_limits()))
     flat = tuple(int(i) for i in np.flatnonzero(flat_mask))
     # what every outcome shares: no root yet, and the evaluations of the starts
     base = Search((), flat, q_a, (lo, hi), len(points), method, seed, tol_abs, h, len(points), 0)
