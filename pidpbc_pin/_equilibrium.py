@@ -280,18 +280,15 @@ def _into_limits(robot: Robot, q_u: FloatArray) -> FloatArray | None:
     lo, hi = robot.position_limits()
     out = q_u.copy()
     for i, (kind, periodic) in enumerate(zip(robot.joint_kinds, _periodic(robot), strict=False)):
+        x, a, b = float(out[i]), lo[i] - LIMIT_SLACK, hi[i] + LIMIT_SLACK
         if periodic:
-            out[i] = _wrap(float(out[i]))
-            continue
-        a, b = lo[i], hi[i]
-        if a - LIMIT_SLACK <= out[i] <= b + LIMIT_SLACK:
-            continue
-        if kind == "revolute" and math.isfinite(a):
-            shifted = out[i] + _TWO_PI * math.ceil((a - LIMIT_SLACK - out[i]) / _TWO_PI)
-            if shifted <= b + LIMIT_SLACK:
-                out[i] = shifted
-                continue
-        return None
+            out[i] = _wrap(x)
+        elif not a <= x <= b:
+            if kind != "revolute" or not math.isfinite(a):
+                return None
+            out[i] = x + _TWO_PI * math.ceil((a - x) / _TWO_PI)  # the first turn above a
+            if not out[i] <= b:
+                return None
     return out
 
 
@@ -353,7 +350,6 @@ def search(
     periodic = np.array(_periodic(robot), dtype=bool)
     lo_d, hi_d = robot.default_domain()
     lo, hi = np.where(periodic, -math.pi, lo_d[:s]), np.where(periodic, math.pi, hi_d[:s])
-    lo_l, hi_l = robot.position_limits()
     points, method = _starts(lo, hi, periodic, starts, seed)
     grads = np.array([robot.potential_gradient(np.concatenate([p, q_a]))[:s] for p in points])
     hess = np.array([robot.potential_hessian(np.concatenate([p, q_a]))[:s, :s] for p in points])
@@ -361,7 +357,7 @@ def search(
     free = np.flatnonzero(~flat_mask)
     sub = hess[:, free][:, :, free]  # (starts, 0, 0) when every coordinate is flat
     h = HESSIAN_ZERO_RTOL * max(float(np.abs(sub).max(initial=0.0)), SCALE_FLOOR)
-    reference = np.clip(np.zeros(s), lo_l[:s], hi_l[:s])
+    reference = np.clip(np.zeros(s), *(limit[:s] for limit in robot.position_limits()))
     flat = tuple(int(i) for i in np.flatnonzero(flat_mask))
     # what every outcome shares: no root yet, and the evaluations of the starts
     base = Search((), flat, q_a, (lo, hi), len(points), method, seed, tol_abs, h, len(points), 0)
@@ -419,12 +415,9 @@ def nearest(
     flat = np.array(found.flat, dtype=int)
     free = np.setdiff1d(np.arange(s), flat)
     target = guess[:s]
-    candidates: list[FloatArray] = []
     periodic = np.array(_periodic(robot), dtype=bool)
-    for r in found.roots:
-        q_u = np.array(r.q_u, dtype=float)
-        q_u[flat] = target[flat]
-        candidates.append(q_u + periodic * _TWO_PI * np.round((target - q_u) / _TWO_PI))
+    roots = [np.where(np.isin(np.arange(s), flat), target, r.q_u) for r in found.roots]
+    candidates = [q + periodic * _TWO_PI * np.round((target - q) / _TWO_PI) for q in roots]
     problem = _Problem(robot, guess, free)
     x = problem.solve(target[free], tol_abs, xtol) if free.size else None
     if x is not None and (not candidates or _within(robot, problem.at(x)[:s])):
