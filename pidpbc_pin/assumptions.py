@@ -56,10 +56,10 @@ from typing import cast
 import numpy as np
 
 from . import validation
-from .errors import ConfigurationError, NotInClassError, PidPbcError, URDFError
+from .errors import NotInClassError, PidPbcError, URDFError
 from .protocols import ArrayLike, DomainLike, FloatArray, IntArray, SeedLike
 from .reports import AssumptionResult, CheckReport, _fail, domain_text
-from .robot import Robot
+from .robot import Robot, require_robot
 
 __all__ = [
     "BISECTION_STEPS",
@@ -478,10 +478,7 @@ def check_assumptions(
     >>> report["A2"].holds, report["A2"].residual < 1e-12
     (True, True)
     """
-    if not isinstance(robot, Robot):
-        raise ConfigurationError(
-            f"check_assumptions expects a pidpbc_pin.Robot, got {type(robot).__name__}"
-        )
+    require_robot(robot, "check_assumptions expects")
     samples = validation.samples(samples)
     seed = validation.seed(seed)
     tol = validation.tolerance(tolerance, "tolerance", TOL_EXACT)

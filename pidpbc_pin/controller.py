@@ -70,7 +70,7 @@ from .gains import A5_MARGIN, HESSIAN_RTOL, RHP_POLE_RTOL, VD_RTOL, GainReport
 from .law import SINGULAR_GAIN_TOLERANCE
 from .linearization import Linearization, closed_loop_linearization
 from .protocols import ComplexArray, DomainLike, FloatArray, SeedLike, TorqueLimits
-from .robot import Robot
+from .robot import Robot, require_robot
 
 __all__ = [
     "A5_MARGIN",
@@ -424,11 +424,7 @@ class PIDPBC(EngineAdapter):
         derivative_filter: Sequence[float],
     ) -> None:
         """Step 1 of the construction: the arguments checked and stored; no Pinocchio call."""
-        if not isinstance(robot, Robot):
-            raise ConfigurationError(
-                f"robot must be a pidpbc_pin.Robot (from Robot.from_urdf or load_model), got "
-                f"{type(robot).__name__} {robot!r:.60}"
-            )
+        robot = require_robot(robot)
         if not isinstance(gains, Gains):
             raise GainError(
                 f"gains must be a pidpbc_pin.Gains, got {type(gains).__name__} {gains!r:.60}"

@@ -36,7 +36,7 @@ from ._equilibrium import EQUILIBRIUM_TOLERANCE
 from ._lazy import LazyModule
 from ._pidpbc_like import PidPbcLike
 from .errors import ConfigurationError, ControlUnavailable, EquilibriumError
-from .robot import Robot, symmetrize_upper
+from .robot import Robot, require_robot, symmetrize_upper
 
 if TYPE_CHECKING:
     import control
@@ -253,8 +253,7 @@ def linearize(robot: Robot, q_star: ArrayLike, tau_star: ArrayLike | None = None
     >>> lin.tau_star.round(3)  # holds the cart on the 20 deg incline [N]
     array([-1.946])
     """
-    if not isinstance(robot, Robot):
-        raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
+    require_robot(robot)
     s, m = robot.s, robot.m
     q = robot.check_vector(q_star, "q_star").copy()
     grad = robot.potential_gradient(q)

@@ -995,6 +995,18 @@ class Robot:
         return robot_iosystem(self, damping=damping, name=name)
 
 
+def require_robot(robot: object, who: str = "robot must be") -> Robot:
+    """``robot`` itself when it is a :class:`Robot`, else a :class:`ConfigurationError`
+    ``"<who> a pidpbc_pin.Robot ..."`` naming what was given (the one check of the modules
+    that take a robot)."""
+    if not isinstance(robot, Robot):
+        raise ConfigurationError(
+            f"{who} a pidpbc_pin.Robot (from Robot.from_urdf or load_model), got "
+            f"{type(robot).__name__} {robot!r:.60}"
+        )
+    return robot
+
+
 def _read_only(array: np.ndarray) -> np.ndarray:
     """``array`` itself, made read-only."""
     array.setflags(write=False)

@@ -50,7 +50,7 @@ from ..controller import EQUILIBRIUM_TOLERANCE, ROOT_XTOL
 from ..errors import ConfigurationError, EquilibriumError, full_precision
 from ..protocols import FloatArray
 from ..reports import Result, Table, domain_text
-from ..robot import Robot
+from ..robot import Robot, require_robot
 from ._types import fields_of
 
 __all__ = ["Equilibrium", "EquilibriumTable", "equilibria", "nearest_equilibrium"]
@@ -299,11 +299,7 @@ def _check(
     robot: object, equilibrium_tol: object, starts: object, seed: object
 ) -> tuple[float, int, int]:
     """The arguments checked: (absolute tolerance on |grad V_u| [N m or N], starts, seed)."""
-    if not isinstance(robot, Robot):
-        raise ConfigurationError(
-            f"robot must be a pidpbc_pin.Robot (from Robot.from_urdf or load_model), got "
-            f"{type(robot).__name__} {robot!r:.60}"
-        )
+    robot = require_robot(robot)
     tol = validation.tolerance(equilibrium_tol, "equilibrium_tol", EQUILIBRIUM_TOLERANCE)
     return tol * robot.gradient_scale(), validation.samples(starts, "starts"), validation.seed(seed)
 

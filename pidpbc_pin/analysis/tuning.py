@@ -44,7 +44,7 @@ from ..controller import PIDPBC, GainReport, Gains
 from ..errors import ConfigurationError, GainError, PidPbcError
 from ..protocols import SeedLike
 from ..reports import Result, domain_text, evidence
-from ..robot import Robot
+from ..robot import Robot, require_robot
 from ..simulation import Controller, Solver, simulate
 from ._box import face_samples, first_crossing, unit_directions
 from ._types import DomainLike, fields_of
@@ -1151,8 +1151,7 @@ def tune_gains(
             objective=str(objective),
         )
     t0 = time.perf_counter()
-    if not isinstance(robot, Robot):
-        raise ConfigurationError(f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__}")
+    robot = require_robot(robot)
     samples, seed = validation.samples(samples), validation.seed(seed)
     det_margin = validation.tolerance(det_margin, "det_margin", DET_MARGIN)
     weights = _options(objective, lemma1, maxiter, popsize, mix_evaluations)

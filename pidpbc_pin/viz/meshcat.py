@@ -66,7 +66,7 @@ from ..errors import (
     PidPbcError,
 )
 from ..protocols import FloatArray, TrajectoryLike
-from ..robot import Robot
+from ..robot import Robot, require_robot
 from ..validation import integer, number, vector
 
 # meshcat, its viewer and IPython are imported by the first function that needs them
@@ -458,10 +458,7 @@ def fit_camera(
     Returns:
         The :class:`CameraView`.
     """
-    if not isinstance(robot, Robot):
-        raise ConfigurationError(
-            f"robot must be a pidpbc_pin.Robot, got {type(robot).__name__} {robot!r:.60}"
-        )
+    require_robot(robot)
     if not isinstance(axis, str) or axis not in ("auto", "x", "y"):
         raise ConfigurationError(f"axis must be 'auto', 'x' or 'y', got {axis!r}")
     aspect = number("aspect", aspect, low=0.0, open_low=True)
