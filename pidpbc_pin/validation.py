@@ -158,10 +158,7 @@ def vector(
         raise ConfigurationError(f"{name} has shape {arr.shape}; expected {what}")
     if not np.all(np.isfinite(arr)):
         bad = [int(i) for i in np.flatnonzero(~np.isfinite(arr.reshape(-1)))]
-        if ndim == 1 and names:
-            where = ", ".join(names[i] for i in bad)
-        else:
-            where = ", ".join(map(str, bad[:8]))
+        where = ", ".join([names[i] for i in bad] if ndim == 1 and names else map(str, bad[:8]))
         raise ConfigurationError(f"{name} has non-finite entries (NaN or inf) at {where}")
     return arr
 
