@@ -65,7 +65,7 @@ from ._lazy import LazyModule, lazy_type
 from .errors import BatchError, BatchInterrupted, ConfigurationError, PidPbcError
 from .protocols import SeedLike
 from .reports import Result, Table
-from .robot import Robot
+from .robot import Robot, require_robot
 from .simulation import STATUSES, Controller, Trajectory, simulate
 from .simulation.options import (
     DEPRECATED,
@@ -791,10 +791,8 @@ def _plan(
         for i, val in enumerate(values):
             if arg == "options":
                 extras[i].update(_run_options(val, i, set(given)))
-            elif arg == "plants" and not isinstance(val, Robot):
-                raise ConfigurationError(
-                    f"plants[{i}] must be a pidpbc_pin.Robot, got {type(val).__name__}"
-                )
+            elif arg == "plants":
+                extras[i][_PER_RUN[arg]] = require_robot(val, f"plants[{i}] must be")
             else:
                 extras[i][_PER_RUN[arg]] = val
     for i, keywords in enumerate((common, *extras)):
