@@ -339,8 +339,7 @@ class Robot:
                 raise ActuationError(f"spring on unknown joint {jname!r}", self.joint_names)
             given[jname] = _check_spring(jname, spec)
         each = [given.get(c, Spring(0.0)) for c in self.coordinate_names]
-        k = np.array([sp.stiffness for sp in each])
-        rest = np.array([sp.rest for sp in each])
+        k, rest = (np.array([getattr(sp, f) for sp in each]) for f in ("stiffness", "rest"))
         #: Joint springs, joint name -> frozen :class:`Spring`: a read-only mapping fixed at
         #: construction (the dynamics use the stiffness and rest arrays built from it; build
         #: another robot for other springs).
