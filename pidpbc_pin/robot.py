@@ -339,8 +339,7 @@ class Robot:
                 raise ActuationError(f"spring on unknown joint {jname!r}", self.joint_names)
             given[jname] = _check_spring(jname, spec)
         each = [given.get(c, Spring(0.0)) for c in self.coordinate_names]
-        k = np.array([sp.stiffness for sp in each])
-        rest = np.array([sp.rest for sp in each])
+        k, rest = (np.array([getattr(sp, f) for sp in each]) for f in ("stiffness", "rest"))
         #: Joint springs, joint name -> frozen :class:`Spring`: a read-only mapping fixed at
         #: construction (the dynamics use the stiffness and rest arrays built from it; build
         #: another robot for other springs).
@@ -993,6 +992,18 @@ class Robot:
         (:func:`pidpbc_pin.iosys.robot_iosystem`): inputs ``tau_<joint>`` (actuated joints),
         states and outputs ``q_<joint>`` then ``v_<joint>``."""
         return robot_iosystem(self, damping=damping, name=name)
+
+
+def require_robot(robot: object, who: str = "robot must be") -> Robot:
+    """``robot`` itself when it is a :class:`Robot`, else a :class:`ConfigurationError`
+    ``"<who> a pidpbc_pin.Robot ..."`` naming what was given (the one check of the modules
+    that take a robot)."""
+    if not isinstance(robot, Robot):
+        raise ConfigurationError(
+            f"{who} a pidpbc_pin.Robot (from Robot.from_urdf or load_model), got "
+            f"{type(robot).__name__} {robot!r:.60}"
+        )
+    return robot
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
