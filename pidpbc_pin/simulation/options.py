@@ -123,14 +123,6 @@ class Options:
     torque_limits: FloatArray | None
     engine: str
 
-    @property
-    def setpoint_times(self) -> tuple[float, ...]:
-        return self.bounds[1:-1]
-
-    @property
-    def control_period(self) -> float | None:
-        return self.period if self.period > 0 else None
-
 
 def fmt(x: ArrayLike) -> str:
     """A vector as text, 6 significant digits."""
