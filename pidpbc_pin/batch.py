@@ -243,16 +243,7 @@ class BatchResult(Result):
     #: the array columns, in the order of :meth:`to_pandas` (after status and message)
     _COLUMNS = (
         "converged",
-        "q0",
-        "v0",
-        "final_error",
-        "error_norm",
-        "settling_time",
-        "peak_torque",
-        "t_end",
-        "nfev",
-        "wall_time",
-        "cpu_time",
+        *(k for k, v in __annotations__.items() if v == "np.ndarray" and k != "converged"),
     )
     #: how the batch was run
     _RUN = ("backend", "workers", "chunk_size", "elapsed")
