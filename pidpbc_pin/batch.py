@@ -172,8 +172,7 @@ class RunSummary:
 
     def __repr__(self) -> str:
         return (
-            f"RunSummary(index={self.index}, status={self.status!r}, "
-            f"converged={self.converged}, "
+            f"RunSummary(index={self.index}, status={self.status!r}, converged={self.converged}, "
             f"error_norm={self.error_norm:.3g}, settling_time={self.settling_time:.4g} s, "
             f"peak_torque={np.array2string(self.peak_torque, precision=4)})"
         )
