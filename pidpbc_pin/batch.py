@@ -355,9 +355,15 @@ class BatchResult(Result):
         ``wall_time``, ``cpu_time``.
 
         Raises:
-            ImportError: pandas is not installed (the message says how to install it: the
-                ``pandas`` extra).
+            ImportError: pandas is not installed (the message says how to install it).
         """
+        try:
+            import pandas as pd
+        except ImportError as exc:
+            raise ImportError(
+                "BatchResult.to_pandas() needs pandas, which is not installed: "
+                "pip install pandas (or read the columns, e.g. result.error_norm, directly)"
+            ) from exc
         names = self.coordinate_names or tuple(f"q{i}" for i in range(self.q0.shape[1]))
         act = self.actuated_names or tuple(f"tau{i}" for i in range(self.peak_torque.shape[1]))
         cols: dict[str, object] = {"status": list(self.status), "converged": self.converged.copy()}
