@@ -172,8 +172,7 @@ class RunSummary:
 
     def __repr__(self) -> str:
         return (
-            f"RunSummary(index={self.index}, status={self.status!r}, "
-            f"converged={self.converged}, "
+            f"RunSummary(index={self.index}, status={self.status!r}, converged={self.converged}, "
             f"error_norm={self.error_norm:.3g}, settling_time={self.settling_time:.4g} s, "
             f"peak_torque={np.array2string(self.peak_torque, precision=4)})"
         )
@@ -243,16 +242,7 @@ class BatchResult(Result):
     #: the array columns, in the order of :meth:`to_pandas` (after status and message)
     _COLUMNS = (
         "converged",
-        "q0",
-        "v0",
-        "final_error",
-        "error_norm",
-        "settling_time",
-        "peak_torque",
-        "t_end",
-        "nfev",
-        "wall_time",
-        "cpu_time",
+        *(k for k, v in __annotations__.items() if v == "np.ndarray" and k != "converged"),
     )
     #: how the batch was run
     _RUN = ("backend", "workers", "chunk_size", "elapsed")
