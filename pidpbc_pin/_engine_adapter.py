@@ -149,13 +149,6 @@ class SampledTick(_Host):
         """The compiled law takes Pinocchio's terms as they are: no springs, nq = nv."""
         return not (self.robot.has_continuous_joints or self.robot.has_springs)
 
-    def _terms(self) -> Callable[[np.ndarray, np.ndarray], _Terms]:
-        """(q, v) -> (M upper triangle, C, gravity, spring force) for the compiled law:
-        :func:`_pinocchio_calls` where Pinocchio's terms serve as they are, else
-        :meth:`Robot.pinocchio_terms`."""
-        robot = self.robot
-        return _pinocchio_calls(robot) if self._pinocchio_only else robot.pinocchio_terms
-
     def _parts(self, q: ArrayLike, xi: FloatArray) -> tuple[FloatArray, FloatArray | None]:
         """(z1, z2) of xi: z1 integrated or eq. (24) [z11] at q; z2 of the filtered derivative."""
         m, integrator = self._m, self.form == "integrator"
@@ -242,7 +235,7 @@ class SampledTick(_Host):
         if not (self._compiled and self._pinocchio_only):
             return None
         law.load()
-        kernel, tick, terms = law.torque, law.tick, self._terms()
+        kernel, tick, terms = law.torque, law.tick, _pinocchio_calls(self.robot)
         P, floor = self.law_parameters, self._det_floor
 
         def fast_tick(
@@ -399,7 +392,10 @@ class EngineAdapter(SampledTick):
         if not self._compiled:
             return self.control
         law.load()
-        kernel, terms, P, floor = law.torque, self._terms(), self.law_parameters, self._det_floor
+        # (q, v) -> (M upper triangle, C, gravity, spring force) for the compiled law
+        robot = self.robot
+        terms = _pinocchio_calls(robot) if self._pinocchio_only else robot.pinocchio_terms
+        kernel, P, floor = law.torque, self.law_parameters, self._det_floor
 
         def fast_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
             tau, detK, yd = kernel(*terms(q, v), v, xi, P)
@@ -466,11 +462,10 @@ class EngineAdapter(SampledTick):
         ):
             return None
         try:
-            law(q, v, xi)
+            law(q, v, xi)  # the compiled law keeps (q, det K) in _last_det
         except GainError:
             return None
-        last = self.__dict__.get("_last_det")
-        return float(last[1]) if last is not None and bool((last[0] == q).all()) else None
+        return float(self._last_det[1])
 
     def state_jump(self: _A, new: _A, xi: ArrayLike) -> FloatArray:
         """xi right after switching to ``new`` (another set point): z1 jumps by
