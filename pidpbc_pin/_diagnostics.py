@@ -117,17 +117,13 @@ class SignalBatch:
         if need_c:
             self._C = stack(calls(pin.computeCoriolisMatrix, model, data, rows, VP), (N, n, n))
 
-    def _spring(self) -> np.ndarray:
-        """The springs' k (q - q_0) (N, n), paper order (zeros without springs)."""
-        return self.ctrl.robot.spring_force(self.q)
-
     def _grad_v(self) -> np.ndarray:
         """grad V(q) (N, n), paper order (gravity and springs)."""
         if self._out is not None:
             return self._out[6]
         self._pinocchio_pass(False)
         assert self._g is not None
-        return self._g[:, self.ctrl.robot.velocity_index] + self._spring()
+        return self._g[:, self.ctrl.robot.velocity_index] + self.ctrl.robot.spring_force(self.q)
 
     def _kernel(self, with_c: bool, at_law: bool = False) -> tuple[np.ndarray, ...]:
         """The compiled loop over the samples (:func:`pidpbc_pin.law.evaluate_many`),
@@ -144,10 +140,9 @@ class SignalBatch:
         N, n, m = self.N, robot.n, robot.m
         out = law.evaluate_outputs(N, n, m)
         C = self._C if with_c else np.zeros((1, n, n))
+        spring = robot.spring_force(self.q)  # the springs' k (q - q_0), paper order
         law.load()
-        law.evaluate_many(
-            self._M, C, self._g, self._spring(), self.v, Z1, ctrl.law_parameters, with_c, out
-        )
+        law.evaluate_many(self._M, C, self._g, spring, self.v, Z1, ctrl.law_parameters, with_c, out)
         self._out, self._out_c = out, with_c
         return out
 
@@ -193,7 +188,7 @@ class SignalBatch:
             law.filtered_many(
                 self._M,
                 self._g,
-                self._spring(),
+                ctrl.robot.spring_force(self.q),
                 self.v,
                 self.law_z1(),
                 z2,
@@ -223,8 +218,7 @@ class SignalBatch:
     def values(self, names: Iterable[str], tau: np.ndarray | None) -> dict[str, np.ndarray | None]:
         """The diagnostics ``names`` (a subset of :data:`NAMES`) at the samples; ``tau`` is
         the applied torque (N, m) (needed for ``u`` only)."""
-        ctrl = self.ctrl
-        s, m = ctrl.robot.s, ctrl.robot.m
+        ctrl, s, m = self.ctrl, self.ctrl.robot.s, self.ctrl.robot.m
         out: dict[str, np.ndarray | None] = {}
         names = set(names)
         if "z2" in names:
@@ -252,17 +246,16 @@ class SignalBatch:
         """H_d and U from the shared terms (module docstring)."""
         ctrl, g = self.ctrl, self.ctrl.gains
         Vu, Va = self._potential_parts
-        ke, ka, ku = g.ke, g.ka, g.ku
         H_u = quad[:, 0] + Vu
         H_a = quad[:, 1]
         half_yd = 0.5 * _quad(yd, ctrl.KD)
-        H_d = ke * ku * H_u + ke * ka * H_a + half_yd + 0.5 * _quad(w, ctrl.KI)
+        H_d = g.ke * g.ku * H_u + g.ke * g.ka * H_a + half_yd + 0.5 * _quad(w, ctrl.KI)
         if not ctrl.cancel_potential:
             assert Va is not None
             V0 = self._VN @ ctrl.potential_slope
             H_u = H_u - V0
             H_a = H_a + Va + V0
-        U = ke * (ka * H_a + ku * H_u) + half_yd + 0.5 * _quad(z1, ctrl.KI)
+        U = g.ke * (g.ka * H_a + g.ku * H_u) + half_yd + 0.5 * _quad(z1, ctrl.KI)
         return {"H_d": H_d, "U": U}
 
 
