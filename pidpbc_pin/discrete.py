@@ -249,9 +249,7 @@ class DiscretePIDPBC:
 
         z1v = np.asarray(c.initial_integrator(q0), dtype=float) if z1 is None else given(z1, "z1")
         self._z1 = self._z1_pid = z1v.copy()
-        self._z2 = None if z2 is None else given(z2, "z2")
-        if z2 is None and c.derivative == "filtered":
-            self._z2 = np.asarray(c.initial_filter_state(q0, v0), dtype=float)
+        self._z2 = c.initial_filter_state(q0, v0) if z2 is None else given(z2, "z2")
         self._y_prev = None
         self._started = True
         self.ticks = 0
