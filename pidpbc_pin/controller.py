@@ -190,11 +190,8 @@ def _resolve_q_star(
                 validation.state_vector(robot, q_star, "q_star")
             except ConfigurationError as exc:
                 raise ConfigurationError(f"{exc}; the only string accepted is 'nearest'") from None
-        start = (
-            np.zeros(robot.n)
-            if guess is None
-            else validation.state_vector(robot, guess, "q_star_guess")
-        )
+        guess = np.zeros(robot.n) if guess is None else guess
+        start = validation.state_vector(robot, guess, "q_star_guess")
         found = _nearest_equilibrium(robot, start, tol)
         if found is None:
             raise EquilibriumError(
@@ -619,8 +616,7 @@ class PIDPBC(EngineAdapter):
         (see :attr:`z1_equilibrium`).
         """
         q = self.robot.check_vector(q)
-        s = self._s
-        g = self.gains
+        s, g = self._s, self.gains
         VN = self.robot.coupling_potential(q[:s])
         return (
             g.ka * (q[s:] - self.q_star[s:])
@@ -700,8 +696,7 @@ class PIDPBC(EngineAdapter):
                   + (k_a - k_u)[V_N(q_u) - V_N(q_u^\\star)] \\|^2_{K_I}.
         """
         q = self.robot.check_vector(q)
-        s = self._s
-        g = self.gains
+        s, g = self._s, self.gains
         w = self.initial_integrator(q) - self.z1_equilibrium
         return g.ke * g.ku * self.robot.unactuated_potential(q[:s]) + 0.5 * float(w @ self.KI @ w)
 
@@ -729,10 +724,9 @@ class PIDPBC(EngineAdapter):
         g = self.gains
         H_u, H_a = robot.storage_functions(q, v)
         if not self.cancel_potential:
-            s = self._s
-            V0 = float(self.potential_slope @ robot.coupling_potential(q[:s]))
+            V0 = float(self.potential_slope @ robot.coupling_potential(q[: self._s]))
             H_u = H_u - V0
-            H_a = H_a + robot.actuated_potential(q[s:]) + V0
+            H_a = H_a + robot.actuated_potential(q[self._s :]) + V0
         yd = self.y_d(q, v)
         return (
             g.ke * (g.ka * H_a + g.ku * H_u)
