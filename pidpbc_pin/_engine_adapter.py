@@ -393,8 +393,7 @@ class EngineAdapter(SampledTick):
             return self.control
         law.load()
         # (q, v) -> (M upper triangle, C, gravity, spring force) for the compiled law
-        robot = self.robot
-        terms = _pinocchio_calls(robot) if self._pinocchio_only else robot.pinocchio_terms
+        terms = _pinocchio_calls(self.robot) if self._pinocchio_only else self.robot.pinocchio_terms
         kernel, P, floor = law.torque, self.law_parameters, self._det_floor
 
         def fast_law(q: np.ndarray, v: np.ndarray, xi: np.ndarray) -> tuple[FloatArray, FloatArray]:
