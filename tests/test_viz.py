@@ -572,6 +572,12 @@ def test_html_arguments_are_checked(traj, incline):
     with pytest.raises(pp.ConfigurationError, match="robot="):
         vm.static_html(orphan)
     assert by_type(decode_commands(vm.static_html(orphan, robot=incline)), "set_animation")
+    empty = make_trajectory(incline)
+    empty.t, empty.q = empty.t[:0].copy(), empty.q[:0].copy()
+    with pytest.raises(pp.ConfigurationError, match=r"with N >= 1"):
+        vm.static_html(empty)  # it was an IndexError
+    with pytest.raises(pp.ConfigurationError, match=r"with N >= 1"):
+        vm.static_html(incline, np.zeros((0, incline.n)))
 
 
 # --------------------------------------------------------------------------- MeshCat server

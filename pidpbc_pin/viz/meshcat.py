@@ -521,8 +521,10 @@ def _samples(
         q, t = traj.q, traj.t
     qs = np.zeros((1, robot.n)) if q is None else np.atleast_2d(np.asarray(q, dtype=float))
     times = np.arange(len(qs)) / fps * rate if t is None else np.asarray(t, dtype=float).reshape(-1)
-    if qs.ndim != 2 or qs.shape[1] != robot.n:
-        raise ConfigurationError(f"configurations have shape {qs.shape}; expected (N, {robot.n})")
+    if qs.ndim != 2 or qs.shape[1] != robot.n or not len(qs):
+        raise ConfigurationError(
+            f"configurations have shape {qs.shape}; expected (N, {robot.n}) with N >= 1"
+        )
     if times.shape != (len(qs),):
         raise ConfigurationError(f"{times.size} times for {len(qs)} configurations")
     if np.any(np.diff(times) < 0):
