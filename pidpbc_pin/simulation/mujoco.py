@@ -431,7 +431,8 @@ class _MujocoRun:
         if self.d_fun is not None:
             extra = np.asarray(self.d_fun(ta + 0.5 * length), dtype=float)
             d.qfrc_applied[plant.actuated_dof] = self.applied + extra
-        plant.model.opt.timestep = length
+        if length != self.h:  # a shortened step (pybind attribute writes cost per step)
+            plant.model.opt.timestep = length
         plant.mj.mj_step(plant.model, d)
         plant.model.opt.timestep = self.h
         self.i += 1
