@@ -38,6 +38,18 @@ def test_qdd_is_the_mujoco_acceleration_of_each_sample_and_the_signals_stay_defe
     assert tr.tau.shape == (len(tr.t), ctrl.robot.m) and np.all(np.isfinite(tr.tau))
 
 
+def test_the_recorded_qdd_is_kept_not_recomputed_from_the_plant(monkeypatch):
+    from pidpbc_pin.simulation import assemble
+
+    def recomputed(self):
+        raise AssertionError("qdd recomputed from the plant: MuJoCo's own was dropped")
+
+    monkeypatch.setattr(assemble._Signals, "acceleration", property(recomputed))
+    fb = pp.Feedback(control_period=1e-3)
+    tr = pp.simulate(_ctrl(), [0.3, -0.6], t_final=0.05, engine="mujoco", feedback=fb)
+    assert tr.qdd.shape == (len(tr.t), 2) and np.all(np.isfinite(tr.qdd))
+
+
 def test_a_diverged_mujoco_run_ends_on_its_last_point():
     ctrl = _ctrl()
     fb = pp.Feedback(control_period=1e-3)

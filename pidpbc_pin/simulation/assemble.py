@@ -125,9 +125,11 @@ class _Signals:
         every one of them (``"all"``)."""
         names = LAZY if part == "all" else (part,)
         for name in names:
+            if name in self._values:  # computed, or given (MuJoCo's qdd)
+                continue
             if name in ("tau", "qdd"):
                 self._values[name] = self.applied if name == "tau" else self.acceleration
-            elif name not in self._values:
+            else:
                 self._values.update(self.diagnostics(names))
         return {name: self._values.get(name) for name in LAZY if name in self._values}
 
